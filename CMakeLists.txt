@@ -1,0 +1,65 @@
+cmake_minimum_required(VERSION 3.20)
+project(magcal VERSION 0.1.0 LANGUAGES C CXX)
+
+# The data's way: serial port -> protocol (framer) -> session -> fit -> report (JSON).
+# fit/ and protocol/ are libraries with no I/O and no dependency on each other;
+# Boost.Asio is used in daemon/ only and cpp-httplib in web/ only.
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "" FORCE)
+endif()
+
+option(MAGCAL_WERROR "Treat warnings as errors" OFF)
+option(MAGCAL_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(MAGCAL_FUZZ "Build libFuzzer targets (needs clang)" OFF)
+option(MAGCAL_BUILD_TESTS "Build the test suite" ON)
+option(MAGCAL_BUILD_BENCH "Build the Google Benchmark programs" ON)
+
+include(GNUInstallDirs)
+
+# One strict warning set for every target of ours.
+add_library(magcal_warnings INTERFACE)
+target_compile_options(magcal_warnings INTERFACE
+  -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wsign-conversion -Wnon-virtual-dtor
+  -Wold-style-cast -Wcast-align -Woverloaded-virtual -Wnull-dereference -Wdouble-promotion
+  -Wformat=2 -Wimplicit-fallthrough)
+if(MAGCAL_WERROR)
+  target_compile_options(magcal_warnings INTERFACE -Werror)
+endif()
+
+if(MAGCAL_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined -fno-sanitize-recover=all)
+endif()
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(Threads REQUIRED)
+
+add_subdirectory(fit)
+add_subdirectory(protocol)
+add_subdirectory(report)
+add_subdirectory(sim)
+add_subdirectory(daemon)
+add_subdirectory(web)
+add_subdirectory(tools)
+
+if(MAGCAL_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()
+if(MAGCAL_BUILD_BENCH)
+  find_package(benchmark QUIET)
+  if(benchmark_FOUND)
+    add_subdirectory(bench)
+  endif()
+endif()
+if(MAGCAL_FUZZ)
+  add_subdirectory(fuzz)
+endif()
+

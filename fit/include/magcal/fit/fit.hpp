@@ -1,0 +1,126 @@
+// Public interface of the calibration engine. Eigen only, no I/O.
+//
+// Model (thesis ch. 1): calibrated C = K (m - b). Hard iron shifts the sphere of raw readings
+// by b; soft iron squashes it into an ellipsoid, undone by K. The fit finds K and b so that the
+// calibrated samples lie on the unit sphere (or on a sphere of radius `field` when given).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+namespace magcal::fit {
+
+enum class Model {
+  offset,     // sphere: hard iron only, K = I / R
+  diagonal,   // axis-aligned ellipsoid: K diagonal
+  full,       // general ellipsoid: K any symmetric positive definite (or upper-triangular) matrix
+  automatic,  // the richest model the data supports, by the rule documented in fit/README.md
+};
+
+enum class Form {
+  symmetric,  // K is the principal square root of A (K^T K = A): adds no rotation
+  upper,      // K upper-triangular with positive diagonal (Cholesky factor), the thesis's K_m form
+};
+
+enum class Verdict { good, marginal, poor };
+
+struct FitOptions {
+  Model model = Model::automatic;
+  Form form = Form::symmetric;
+  // Magnitude of the calibrated field in the user's unit; nullopt means 1 (unit sphere).
+  std::optional<double> field;
+  // Robust outlier rejection (samples far off the ellipsoid are excluded and counted).
+  bool reject_outliers = true;
+  // Seed for anything random inside the fit (bootstrap, if used). Same seed -> same result.
+  std::uint64_t seed = 1;
+  // Units of the input, when known, so the field magnitude can be sanity-checked.
+  enum class Units { unknown, counts, microtesla, gauss, milligauss } units = Units::unknown;
+};
+
+// Least-squares sphere fit (used for verification of calibrated samples and for raw samples).
+struct SphereFit {
+  Eigen::Vector3d center = Eigen::Vector3d::Zero();
+  double radius = 0;      // mean distance of the samples from the center
+  double radius_std = 0;  // standard deviation of the samples' distance from the center
+};
+
+// Share of the sphere of directions that holds samples. Directions are taken of the calibrated
+// samples (or of m - center), the sphere is split into kCoverageRegions equal-area regions.
+struct Coverage {
+  double fraction = 0;            // regions_hit / regions_total
+  int regions_total = 0;
+  int regions_hit = 0;
+  std::vector<bool> hit;          // per region, index as region_of_direction()
+};
+
+struct Issue {
+  std::string code;     // stable, UPPER_SNAKE, e.g. "LOW_COVERAGE"
+  std::string message;  // one sentence for a person
+};
+
+struct FitResult {
+  Model model = Model::full;  // the model actually fitted (never automatic)
+  Form form = Form::symmetric;
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero();  // hard-iron offset, input units
+  Eigen::Matrix3d K_stddev = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b_stddev = Eigen::Vector3d::Zero();
+  double field_radius = 0;  // fitted field magnitude in input units (geometric mean radius)
+  double target_field = 1;  // |K (m - b)| is fitted to this (1 or options.field)
+  SphereFit verification;   // sphere fit of the calibrated inliers
+  SphereFit uncalibrated;   // sphere fit of the raw inliers
+  double noise_sigma = 0;   // estimated sensor noise, input units
+  Coverage coverage;
+  std::size_t samples_total = 0;
+  std::size_t samples_used = 0;
+  std::size_t outliers = 0;
+  std::vector<bool> inlier;  // per input sample
+  Verdict verdict = Verdict::poor;
+  std::vector<Issue> issues;  // reasons for the verdict (empty when good and nothing to say)
+};
+
+// A fit that cannot be made: too few samples, degenerate geometry, not an ellipsoid, ...
+struct FitRefusal {
+  std::string code;     // e.g. "TOO_FEW_SAMPLES", "DEGENERATE_GEOMETRY", "NOT_AN_ELLIPSOID"
+  std::string message;  // names the problem for a person
+};
+
+struct FitOutcome {
+  std::optional<FitResult> result;    // set when the fit succeeded (any verdict)
+  std::optional<FitRefusal> refusal;  // set otherwise; exactly one of the two is set
+  bool ok() const { return result.has_value(); }
+};
+
+// Fits a calibration to raw samples (input units). Never throws for bad data: a refusal says why.
+// Never returns NaN or Inf in a result.
+FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const FitOptions& options);
+
+// Least-squares sphere fit; returns nullopt for fewer than 4 samples or degenerate geometry.
+std::optional<SphereFit> fit_sphere(const std::vector<Eigen::Vector3d>& samples);
+
+// Equal-area partition of the unit sphere: kCoverageBands bands of equal height in z (equal
+// height bands on a sphere have equal area, Archimedes), each split into kCoverageSectors equal
+// sectors of longitude. Region index = band * kCoverageSectors + sector, band 0 at z = -1,
+// sector 0 starting at atan2(y, x) = -pi. The browser page uses the same rule.
+constexpr int kCoverageBands = 10;
+constexpr int kCoverageSectors = 10;
+constexpr int kCoverageRegions = kCoverageBands * kCoverageSectors;
+int region_of_direction(const Eigen::Vector3d& direction);  // direction need not be unit length
+
+// Coverage of samples seen from `center`, after applying K (pass Identity when not known).
+Coverage compute_coverage(const std::vector<Eigen::Vector3d>& samples,
+                          const Eigen::Vector3d& center,
+                          const Eigen::Matrix3d& K = Eigen::Matrix3d::Identity());
+
+const char* to_string(Model model);
+const char* to_string(Form form);
+const char* to_string(Verdict verdict);
+std::optional<Model> parse_model(const std::string& text);
+std::optional<Form> parse_form(const std::string& text);
+
+}  // namespace magcal::fit

@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# The whole test suite, as CI runs it: installs what it needs, then
+#   format  - clang-format check of every C/C++ file of ours
+#   release - -Werror build with the strict warning set, every test
+#   asan    - the whole suite again under ASan + UBSan, -fno-sanitize-recover=all
+#   fuzz    - each libFuzzer target for MAGCAL_FUZZ_SECONDS on top of its replayed corpus
+# MAGCAL_STAGES="release asan" picks stages (default: all).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$PWD
+stages=${MAGCAL_STAGES:-"format release asan fuzz"}
+jobs=${MAGCAL_JOBS:-$(nproc)}
+export MAGCAL_WITH_BROWSER=1
+scripts/install-deps.sh
+
+has() { [[ " $stages " == *" $1 "* ]]; }
+sources() { git ls-files '*.cpp' '*.hpp' '*.h' '*.c' '*.ino' | grep -v '^testdata/'; }
+
+if has format; then
+  echo "== format: clang-format check"
+  sources | xargs clang-format --dry-run -Werror
+fi
+
+build() {  # build DIR [cmake args...]
+  local dir=$1; shift
+  cmake -S . -B "$dir" -DMAGCAL_WERROR=ON "$@" >/dev/null
+  cmake --build "$dir" -j "$jobs"
+}
+
+if has release; then
+  echo "== release: -Werror build and every test"
+  build build/ci -DCMAKE_BUILD_TYPE=RelWithDebInfo
+  ctest --test-dir build/ci --output-on-failure -j "$jobs" --timeout 600
+fi
+
+if has asan; then
+  echo "== asan: the suite under AddressSanitizer + UndefinedBehaviorSanitizer"
+  build build/asan -DCMAKE_BUILD_TYPE=Debug -DMAGCAL_SANITIZE=ON -DMAGCAL_BUILD_BENCH=OFF
+  ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
+    ctest --test-dir build/asan --output-on-failure -j "$jobs" --timeout 900 -LE no_sanitizer
+fi
+
+if has fuzz; then
+  echo "== fuzz: each target for ${MAGCAL_FUZZ_SECONDS:-45} s"
+  CC=clang CXX=clang++ build build/fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_FUZZ=ON \
+    -DMAGCAL_BUILD_TESTS=OFF -DMAGCAL_BUILD_BENCH=OFF
+  for target in build/fuzz/fuzz/fuzz_*; do
+    [[ -x $target ]] || continue
+    name=$(basename "$target")
+    corpus=$root/fuzz/corpus/${name#fuzz_}
+    work=$(mktemp -d)
+    "$target" -max_total_time="${MAGCAL_FUZZ_SECONDS:-45}" -print_final_stats=1 "$work" "$corpus" 2>&1 | tail -n 12
+    rm -rf "$work"
+  done
+fi
+echo "== all stages passed: $stages"

@@ -1,0 +1,66 @@
+// A bridge with a magnetometer inside a device turned by hand: produces the bytes a real bridge
+// would send, in any format, with optional faults. No I/O: `magcal-sim` and the daemon's
+// `--device sim` write its bytes to a tty/pty/file.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "magcal/protocol/decoder.hpp"
+
+namespace magcal::sim {
+
+struct Truth {
+  // Raw reading m = K^-1 * u + b + noise for a unit direction u (thesis K_m and b_m by default).
+  double K[3][3] = {{4.08e-3, 2.54e-5, 5.36e-4}, {0, 4.04e-3, -1.13e-4}, {0, 0, 4.77e-3}};
+  double b[3] = {-63.16, -209.61, -38.62};
+};
+
+struct Faults {
+  double corrupt = 0;   // probability a frame has a corrupted byte
+  double garbage = 0;   // probability of a burst of random bytes before a frame
+  double drop = 0;      // probability a frame is cut short
+  double overflow = 0;  // probability a reading has an axis in overflow
+};
+
+struct SimOptions {
+  protocol::Format format = protocol::Format::binary;  // automatic is not allowed here
+  protocol::Chip chip = protocol::Chip::hmc5883l;
+  double rate_hz = 75;           // HMC5883L default output rate; 0 = as fast as possible
+  std::optional<std::uint64_t> count;  // frames to emit; nullopt = forever
+  std::uint64_t seed = 1;
+  double noise_counts = 3.6;     // Gaussian sensor noise sigma, counts
+  Truth truth;
+  double cap_deg = 180;          // half-angle of the cap of directions visited; 180 = full sphere
+  double cap_axis[3] = {0, 0, 1};
+  Faults faults;
+};
+
+// Parses the daemon's `--device sim:key=value,...` spec (the keys are magcal-sim's long options:
+// rate, count, seed, noise, format, chip, cap, corrupt, garbage, drop, overflow, truth).
+// Throws std::invalid_argument with a clear message on a bad key or value.
+SimOptions parse_sim_spec(const std::string& spec);
+
+// What one emitted frame carried.
+struct EmittedFrame {
+  double x = 0, y = 0, z = 0;  // the reading (device axes, counts)
+  bool intact = true;          // false when a fault damaged it (it must not decode)
+};
+
+class BridgeSimulator {
+ public:
+  explicit BridgeSimulator(const SimOptions& options);
+  // Appends the bytes of the next frame (with any injected faults) to `out`.
+  EmittedFrame next_frame(std::vector<std::uint8_t>& out);
+  std::uint64_t frames_emitted() const;
+
+ private:
+  struct State;
+  std::shared_ptr<State> state_;
+};
+
+}  // namespace magcal::sim

@@ -1,0 +1,13 @@
+# Command-line tools sharing the daemon's libraries.
+#   magcal fit     (tools/fit_command.cpp)     offline calibration of a sample file
+#   magcal decode  (tools/decode_command.cpp)  decode a bridge capture, like gpsdecode
+#   magcal-sim     (tools/magcal_sim.cpp)      play a bridge with a magnetometer inside
+add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp)
+target_link_libraries(magcal PRIVATE magcal_report magcal_fit magcal_protocol magcal_warnings)
+target_compile_definitions(magcal PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")
+
+add_executable(magcal-sim magcal_sim.cpp)
+target_link_libraries(magcal-sim PRIVATE magcal_sim magcal_protocol magcal_warnings)
+target_compile_definitions(magcal-sim PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")
+
+install(TARGETS magcal magcal-sim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

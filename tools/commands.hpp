@@ -1,0 +1,8 @@
+// Subcommands of the `magcal` tool. Each returns the process exit status:
+// 0 success, 1 the data could not be calibrated/decoded, 2 usage or input error.
+#pragma once
+
+namespace magcal::tools {
+int run_fit_command(int argc, char** argv);     // argv[0] == "fit"
+int run_decode_command(int argc, char** argv);  // argv[0] == "decode"
+}  // namespace magcal::tools
