@@ -59,7 +59,6 @@ if(MAGCAL_BUILD_BENCH)
     add_subdirectory(bench)
   endif()
 endif()
-if(MAGCAL_FUZZ)
-  add_subdirectory(fuzz)
-endif()
+# fuzz/ always builds its corpus-replay programs (as tests); the libFuzzer targets need MAGCAL_FUZZ.
+add_subdirectory(fuzz)
 
