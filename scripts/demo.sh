@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# The main job, start to finish: installs what it needs, builds, starts magcald on its built-in
+# simulated sensor (a bridge behind a pseudo-tty, so the real serial path runs), runs a session
+# while the simulated device is turned, stops, fits, and prints the result.
+#   MAGCAL_DEMO_SECONDS  how long to collect (default 20)
+#   MAGCAL_DEMO_PORT     HTTP port (default 8750)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+seconds=${MAGCAL_DEMO_SECONDS:-20}
+port=${MAGCAL_DEMO_PORT:-8750}
+scripts/install-deps.sh
+echo "== building (first time: a few minutes)" >&2
+cmake -S . -B build/demo -DCMAKE_BUILD_TYPE=Release -DMAGCAL_BUILD_TESTS=OFF -DMAGCAL_BUILD_BENCH=OFF >/dev/null
+cmake --build build/demo -j "$(nproc)" --target magcald magcal >/dev/null
+
+state=$(mktemp -d)
+build/demo/daemon/magcald --device sim:rate=160 --listen "127.0.0.1:$port" --state-dir "$state" \
+  2>"$state/magcald.log" &
+daemon=$!
+trap 'kill $daemon 2>/dev/null; wait $daemon 2>/dev/null; rm -rf "$state"' EXIT
+api=http://127.0.0.1:$port
+for _ in $(seq 100); do curl -sf "$api/health" >/dev/null && break; sleep 0.1; done
+curl -sf "$api/health" >/dev/null || { cat "$state/magcald.log" >&2; exit 1; }
+
+echo "== magcald is up on $api (simulated HMC5883L at 160 Hz); starting a session" >&2
+curl -sf -X POST "$api/start" -d '{"label": "demo"}' >/dev/null
+for ((i = 1; i <= seconds; i++)); do
+  sleep 1
+  curl -sf "$api/status" | python3 -c 'import json,sys; s=json.load(sys.stdin)["session"]; print(f"  {s[\"samples\"]:6d} samples  {s[\"rate_hz\"]:6.1f} Hz  coverage {100*s[\"coverage\"][\"fraction\"]:5.1f} %")' >&2
+done
+curl -sf -X POST "$api/stop" >/dev/null
+echo "== stopped; fitting" >&2
+curl -s -X POST "$api/fit" -o "$state/fit.json" -w '%{http_code}\n' >"$state/code"
+curl -sf "$api/result" | python3 -m json.tool
+python3 - "$state/fit.json" <<'PY' >&2
+import json, sys
+r = json.load(open(sys.argv[1]))
+c, v, q = r["calibration"], r["verification"], r["quality"]
+print("== calibrated C = K (m - b)")
+print("   b =", [round(x, 2) for x in c["b"]], "counts")
+for row in c["K"]:
+    print("   K |", "  ".join(f"{x: .3e}" for x in row))
+print(f"   verification: center {[round(x, 4) for x in v['center']]}, radius {v['radius']:.4f}, radius std {v['radius_std']:.2e}")
+print(f"   verdict: {q['verdict']}", "".join(f"\n   - {i['code']}: {i['message']}" for i in q["issues"]))
+PY
