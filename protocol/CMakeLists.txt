@@ -1,1 +1,9 @@
-# placeholder: filled in by the owner of protocol/
+# magcal_protocol: streaming decoders for what a bridge sends. Standard C++ only, no I/O.
+add_library(magcal_protocol
+  src/names.cpp
+  src/binary_decoder.cpp
+  src/text_decoder.cpp
+  src/auto_decoder.cpp)
+target_include_directories(magcal_protocol PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_compile_features(magcal_protocol PUBLIC cxx_std_20)
+target_link_libraries(magcal_protocol PRIVATE magcal_warnings)

@@ -22,8 +22,10 @@ enum class Format {
 enum class Chip { hmc5883l, qmc5883l };
 
 enum class Units {
-  counts,      // raw register counts as sent
-  microtesla,  // converted with the gain's LSB/gauss from the datasheet (binary frames only)
+  counts,      // raw register counts as sent (motioncal: its integers, 0.1 uT each)
+  microtesla,  // binary: converted with the frame's gain (LSB/gauss from the datasheet,
+               // 1 gauss = 100 uT); motioncal: field / 10; ascii: passed through unchanged
+               // (a text line carries no gain)
 };
 
 // One magnetometer reading in device axes.
@@ -42,7 +44,15 @@ struct DecoderCounters {
   std::uint64_t sequence_gaps = 0;    // frames lost, from jumps in the sequence number
   std::uint64_t overflow = 0;         // readings with an axis in overflow (dropped)
   std::uint64_t bad_lines = 0;        // text lines that did not parse (ascii/motioncal)
+  // Added by the protocol owner:
+  std::uint64_t sequence_restarts = 0;  // sequence went backwards/repeated (bridge reset): no gap
+  std::uint64_t lines_ignored = 0;      // well-formed lines carrying no magnetometer sample
+                                        // (MotionCal "Uni:"/"Cal1:"/"Cal2:", empty lines)
 };
+
+// Longest text line accepted, in bytes without its line end. A longer line is counted in
+// bad_lines once and skipped up to the next CR or LF, so memory stays bounded.
+inline constexpr std::size_t kMaxLineBytes = 256;
 
 struct DecoderOptions {
   Format format = Format::automatic;
@@ -62,9 +72,20 @@ class Decoder {
 
 std::unique_ptr<Decoder> make_decoder(const DecoderOptions& options);
 
-const char* to_string(Format format);
-const char* to_string(Chip chip);
-std::optional<Format> parse_format(const std::string& text);
+const char* to_string(Format format);  // "binary", "ascii", "motioncal", "auto"
+const char* to_string(Chip chip);      // "hmc5883l", "qmc5883l"
+const char* to_string(Units units);    // "counts", "ut"
+std::optional<Format> parse_format(const std::string& text);  // also accepts "automatic"
 std::optional<Chip> parse_chip(const std::string& text);
+std::optional<Units> parse_units(const std::string& text);  // "counts", "ut" / "microtesla"
+
+// Sensitivity of a gain setting in LSB per gauss, from the datasheets:
+//   HMC5883L CRB GN = 0..7 -> 1370, 1090, 820, 660, 440, 390, 330, 230 (default GN = 1)
+//   QMC5883L CR2 RNG = 0 (+-2 G) -> 12000, 1 (+-8 G) -> 3000
+// nullopt for a code the chip does not have.
+std::optional<double> lsb_per_gauss(Chip chip, std::uint8_t gain_code);
+
+// The chip id byte of a binary frame (frame.h MAGCAL_CHIP_*).
+std::uint8_t chip_id(Chip chip);
 
 }  // namespace magcal::protocol

@@ -30,25 +30,46 @@ struct Faults {
 struct SimOptions {
   protocol::Format format = protocol::Format::binary;  // automatic is not allowed here
   protocol::Chip chip = protocol::Chip::hmc5883l;
-  double rate_hz = 75;           // HMC5883L default output rate; 0 = as fast as possible
+  double rate_hz = 75;                 // HMC5883L default output rate; 0 = as fast as possible
   std::optional<std::uint64_t> count;  // frames to emit; nullopt = forever
   std::uint64_t seed = 1;
-  double noise_counts = 3.6;     // Gaussian sensor noise sigma, counts
+  double noise_counts = 3.6;  // Gaussian sensor noise sigma, counts
   Truth truth;
-  double cap_deg = 180;          // half-angle of the cap of directions visited; 180 = full sphere
+  double cap_deg = 180;  // half-angle of the cap of directions visited; 180 = full sphere
   double cap_axis[3] = {0, 0, 1};
   Faults faults;
+  // Added by the sim owner:
+  std::uint8_t gain_code = 1;     // HMC5883L CRB GN (1 = 1090 LSB/G, the chip's default) or
+                                  // QMC5883L RNG (0 = +-2 G); sent in every binary frame
+  double turn_deg_per_frame = 3;  // RMS angular speed of the hand turning the device
 };
+
+// Parses "corrupt=P,garbage=P,drop=P,overflow=P" (any subset; magcal-sim --faults).
+// Throws std::invalid_argument on a bad key or a probability outside [0, 1].
+Faults parse_faults(const std::string& spec);
+
+// Parses {"K": [[k00,k01,k02],[k10,k11,k12],[k20,k21,k22]], "b": [b0,b1,b2]} (b in counts).
+// Throws std::invalid_argument when malformed, non-finite or K is singular.
+Truth parse_truth_json(const std::string& json_text);
+Truth load_truth_file(const std::string& path);  // reads the file, then parse_truth_json
+
+// Throws std::invalid_argument naming the first option out of range (BridgeSimulator's
+// constructor calls it).
+void validate(const SimOptions& options);
 
 // Parses the daemon's `--device sim:key=value,...` spec (the keys are magcal-sim's long options:
 // rate, count, seed, noise, format, chip, cap, corrupt, garbage, drop, overflow, truth).
+// Also: cap-axis=X:Y:Z, gain=CODE, turn=DEG. "truth=PATH" loads a JSON file (load_truth_file).
+// An empty spec (or "sim") gives the defaults; a leading "sim:" is skipped.
+// Example: "rate=160,noise=2,cap=60,cap-axis=0:0:1,corrupt=0.05,garbage=0.01,format=binary".
 // Throws std::invalid_argument with a clear message on a bad key or value.
 SimOptions parse_sim_spec(const std::string& spec);
 
 // What one emitted frame carried.
 struct EmittedFrame {
-  double x = 0, y = 0, z = 0;  // the reading (device axes, counts)
+  double x = 0, y = 0, z = 0;  // the reading (device axes, counts; motioncal: its 0.1 uT integers)
   bool intact = true;          // false when a fault damaged it (it must not decode)
+  std::uint16_t sequence = 0;  // the frame's sequence number (binary)
 };
 
 class BridgeSimulator {
@@ -57,6 +78,7 @@ class BridgeSimulator {
   // Appends the bytes of the next frame (with any injected faults) to `out`.
   EmittedFrame next_frame(std::vector<std::uint8_t>& out);
   std::uint64_t frames_emitted() const;
+  const SimOptions& options() const;
 
  private:
   struct State;

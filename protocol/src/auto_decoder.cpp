@@ -1,0 +1,72 @@
+// `auto`: finds out which format a stream carries by running every decoder on it until one
+// produces a sample, then hands the stream to that one alone.
+//
+// Detection is fed one byte at a time so the decision does not depend on how the stream was
+// chunked: the first decoder to produce a sample wins, ties going to binary (CRC-checked),
+// then motioncal (a fixed "Raw:" prefix), then ascii (the loosest). Text decoders reject any line
+// holding a non-text byte, and every binary frame holds two (the sync 0xA5 0x5A), so a binary
+// stream cannot be taken for text.
+#include <algorithm>
+#include <array>
+
+#include "decoders.hpp"
+
+namespace magcal::protocol::detail {
+namespace {
+
+class AutoDecoder final : public Decoder {
+ public:
+  explicit AutoDecoder(const DecoderOptions& options) {
+    DecoderOptions each = options;
+    each.format = Format::binary;
+    candidates_[0] = make_binary_decoder(each);
+    each.format = Format::motioncal;
+    candidates_[1] = make_motioncal_decoder(each);
+    each.format = Format::ascii;
+    candidates_[2] = make_ascii_decoder(each);
+  }
+
+  void feed(const std::uint8_t* data, std::size_t size, std::vector<Sample>& out) override {
+    std::size_t i = 0;
+    for (; i < size && chosen_ == nullptr; ++i) {
+      for (auto& candidate : candidates_) {
+        scratch_.clear();
+        candidate->feed(data + i, 1, scratch_);
+        if (!scratch_.empty() && chosen_ == nullptr) {
+          chosen_ = candidate.get();
+          out.insert(out.end(), scratch_.begin(), scratch_.end());
+        }
+      }
+    }
+    if (chosen_ != nullptr) {
+      if (i < size) chosen_->feed(data + i, size - i, out);
+      return;
+    }
+    // Still undecided: report what was seen so far (binary's view, plus the text decoders' lines).
+    merged_ = candidates_[0]->counters();
+    merged_.bad_lines =
+        std::max(candidates_[1]->counters().bad_lines, candidates_[2]->counters().bad_lines);
+    merged_.lines_ignored = candidates_[2]->counters().lines_ignored;
+  }
+
+  const DecoderCounters& counters() const override {
+    return chosen_ != nullptr ? chosen_->counters() : merged_;
+  }
+  Format format() const override {
+    return chosen_ != nullptr ? chosen_->format() : Format::automatic;
+  }
+
+ private:
+  std::array<std::unique_ptr<Decoder>, 3> candidates_;  // in tie-break order
+  Decoder* chosen_ = nullptr;
+  std::vector<Sample> scratch_;
+  DecoderCounters merged_;
+};
+
+}  // namespace
+
+std::unique_ptr<Decoder> make_auto_decoder(const DecoderOptions& options) {
+  return std::make_unique<AutoDecoder>(options);
+}
+
+}  // namespace magcal::protocol::detail
