@@ -123,6 +123,10 @@
     if (el && el.textContent !== text) el.textContent = text;
   }
 
+  function escapeHtml(text) {
+    return String(text).replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
+  }
+
   // First defined value among the dotted paths (tolerates small differences in the JSON).
   function pick(object, ...paths) {
     for (const path of paths) {
@@ -401,6 +405,7 @@
     const right = 18;
     const cellW = (width - left - right) / SECTORS;
     const cellH = (height - top - bottom) / BANDS;
+    canvas.dataset.grid = [left, top, cellW, cellH].join(',');  // cell layout, CSS px (for tests)
     const style = getComputedStyle(document.documentElement);
     const lit = style.getPropertyValue('--lit').trim() || '#2da44e';
     const unlit = style.getPropertyValue('--unlit').trim() || '#e7eaf0';
@@ -511,6 +516,7 @@
     renderSphere('uncalibrated', pick(result, 'uncalibrated') || {});
 
     const facts = [
+      ['units', 'result-units', pick(result, 'units')],
       ['noise σ', 'noise-sigma', pick(result, 'noise.sigma', 'noise.noise_sigma', 'noise_sigma')],
       ['field radius', 'field-radius', pick(result, 'calibration.field_radius', 'field_radius')],
       ['target field', 'target-field', parts.target],
@@ -522,7 +528,7 @@
     ];
     $('data-facts').innerHTML = facts
         .filter(([, , value]) => value !== undefined)
-        .map(([name, id, value]) => `<dt>${name}</dt><dd id="${id}">${Number.isInteger(value) ? value : fmt(value)}</dd>`)
+        .map(([name, id, value]) => `<dt>${name}</dt><dd id="${id}">${typeof value === 'string' ? escapeHtml(value) : Number.isInteger(value) ? value : fmt(value)}</dd>`)
         .join('');
 
     setCalibration(parts);

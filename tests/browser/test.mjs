@@ -1,0 +1,441 @@
+// Browser test of the page magcald serves: Debian's Chromium (/usr/bin/chromium, headless)
+// driven by playwright-core, against the real daemon on its simulator.
+//
+//   node test.mjs --magcald PATH --out DIR
+//
+// Part 1 (no token): the page loads and streams status; Start fills the coverage map while
+// collecting; Stop and Fit from the page work; the plots draw min(samples, cap) points; the
+// result on the page equals GET /result; the downloads equal the exports; an API error is shown.
+// Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
+// of the tab does not ask again. Screenshots go to DIR.
+import { spawn } from 'node:child_process';
+import fs from 'node:fs';
+import net from 'node:net';
+import os from 'node:os';
+import path from 'node:path';
+import { chromium } from 'playwright-core';
+
+const CHROMIUM = '/usr/bin/chromium';
+const SIM_RATE_HZ = 200;
+const PART1_CAP = 500;      // ?max_points= for part 1, below the samples collected, so thinning shows
+const PART1_SAMPLES = 900;  // collect at least this many before Stop (4.5 s at 200 Hz)
+const PART2_SAMPLES = 300;  // below the page's default cap (4000): every sample is drawn
+
+function argument(name) {
+  const index = process.argv.indexOf(`--${name}`);
+  if (index < 0 || index + 1 >= process.argv.length) {
+    console.error(`usage: node test.mjs --magcald PATH --out DIR (missing --${name})`);
+    process.exit(2);
+  }
+  return process.argv[index + 1];
+}
+
+const magcald = path.resolve(argument('magcald'));
+const outDir = path.resolve(argument('out'));
+fs.mkdirSync(outDir, { recursive: true });
+
+let passed = 0;
+function check(condition, what, detail = '') {
+  if (!condition) throw new Error(`FAILED: ${what}${detail ? ` — ${detail}` : ''}`);
+  passed += 1;
+  console.log(`ok ${passed} - ${what}`);
+}
+
+const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
+
+// Polls fn() until it returns a truthy value; throws after timeoutMs naming what was awaited.
+async function waitFor(what, fn, timeoutMs = 15000, everyMs = 100) {
+  const deadline = Date.now() + timeoutMs;
+  let last;
+  for (;;) {
+    last = await fn();
+    if (last) return last;
+    if (Date.now() > deadline) throw new Error(`timed out waiting for ${what}`);
+    await sleep(everyMs);
+  }
+}
+
+function freePort() {
+  return new Promise((resolve, reject) => {
+    const server = net.createServer();
+    server.once('error', reject);
+    server.listen(0, '127.0.0.1', () => {
+      const { port } = server.address();
+      server.close(() => resolve(port));
+    });
+  });
+}
+
+// ------------------------------------------------------------------ the daemon
+
+const cleanups = [];  // run in reverse at the end, failure or not
+const daemons = [];   // child processes, killed outright if the whole test hangs
+
+// Last resort: a hung browser or daemon must not outlive the test.
+const HARD_LIMIT_MS = 240000;
+setTimeout(() => {
+  console.error(`FAILED: the test did not finish within ${HARD_LIMIT_MS / 1000} s`);
+  for (const child of daemons) child.kill('SIGKILL');
+  process.exit(1);  // playwright kills the browser it launched when node exits
+}, HARD_LIMIT_MS).unref();
+
+async function startDaemon(name, extraArgs = []) {
+  const stateDir = fs.mkdtempSync(path.join(os.tmpdir(), `magcal-browser-${name}-`));
+  cleanups.push(() => fs.rmSync(stateDir, { recursive: true, force: true }));
+  const port = await freePort();
+  const args = ['--device', `sim:rate=${SIM_RATE_HZ}`, '--listen', `127.0.0.1:${port}`,
+                '--state-dir', stateDir, ...extraArgs.map((a) => a.replace('{state}', stateDir))];
+  const log = fs.openSync(path.join(outDir, `magcald-${name}.log`), 'w');
+  const child = spawn(magcald, args, { stdio: ['ignore', log, log] });
+  daemons.push(child);
+  let exited = null;
+  child.on('exit', (code, signal) => {
+    exited = { code, signal };
+  });
+  cleanups.push(async () => {
+    if (exited) return;
+    child.kill('SIGTERM');
+    for (let i = 0; i < 50 && !exited; i++) await sleep(100);
+    if (!exited) child.kill('SIGKILL');
+  });
+  const base = `http://127.0.0.1:${port}`;
+  await waitFor(`magcald (${name}) to answer /health`, async () => {
+    if (exited) throw new Error(`magcald exited early: ${JSON.stringify(exited)}; see magcald-${name}.log`);
+    try {
+      const response = await fetch(`${base}/health`);
+      return response.ok;
+    } catch (_) {
+      return false;
+    }
+  }, 15000, 100);
+  return { base, stateDir };
+}
+
+async function apiJson(base, pathname, headers = {}) {
+  const response = await fetch(base + pathname, { headers });
+  if (!response.ok) throw new Error(`GET ${pathname}: HTTP ${response.status}`);
+  return response.json();
+}
+
+async function apiText(base, pathname, headers = {}) {
+  const response = await fetch(base + pathname, { headers });
+  if (!response.ok) throw new Error(`GET ${pathname}: HTTP ${response.status}`);
+  return response.text();
+}
+
+function csvRows(text) {
+  return text.split('\n').filter((line) => /^\s*-?[0-9.]/.test(line)).length;
+}
+
+// ------------------------------------------------------------------ page helpers
+
+const text = (page, selector) => page.locator(selector).first().textContent();
+const data = (page, selector, key) =>
+  page.locator(selector).first().evaluate((el, k) => el.dataset[k], key);
+
+// The displayed text agrees with the value to the precision printed: the difference is at most
+// half a unit of the last printed digit (plus a little slack for binary rounding).
+function agrees(shown, value) {
+  if (typeof value !== 'number') return false;
+  const parsed = Number(shown);
+  if (!Number.isFinite(parsed)) return false;
+  if (value === 0) return parsed === 0;
+  const mantissa = shown.trim().replace(/^-/, '').split(/e/i)[0];
+  const exponent = /e/i.test(shown) ? Number(shown.split(/e/i)[1]) : 0;
+  const decimals = mantissa.includes('.') ? mantissa.split('.')[1].length : 0;
+  const unit = 10 ** (exponent - decimals);
+  return Math.abs(parsed - value) <= 0.51 * unit + 1e-12 * Math.abs(value);
+}
+
+// Every number of the result on the page equals the one in GET /result.
+async function checkResultMatches(page, result, tag) {
+  const calibration = result.calibration;
+  const pairs = [];
+  for (let i = 0; i < 3; i++) {
+    for (let j = 0; j < 3; j++) {
+      pairs.push([`#K-${i}-${j}`, calibration.K[i][j]]);
+      pairs.push([`#K_stddev-${i}-${j}`, calibration.K_stddev[i][j]]);
+    }
+    pairs.push([`#b-${i}`, calibration.b[i]]);
+    pairs.push([`#b_stddev-${i}`, calibration.b_stddev[i]]);
+    pairs.push([`#verification-center-${i}`, result.verification.center[i]]);
+    pairs.push([`#uncalibrated-center-${i}`, result.uncalibrated.center[i]]);
+  }
+  for (const part of ['verification', 'uncalibrated']) {
+    pairs.push([`#${part}-radius`, result[part].radius]);
+    pairs.push([`#${part}-radius_std`, result[part].radius_std]);
+  }
+  pairs.push(['#noise-sigma', result.noise.sigma]);
+  pairs.push(['#result-coverage', result.coverage.fraction]);
+  pairs.push(['#result-regions-hit', result.coverage.regions_hit]);
+  pairs.push(['#samples-total', result.samples.total]);
+  pairs.push(['#samples-used', result.samples.used]);
+  pairs.push(['#samples-outliers', result.samples.outliers]);
+  const mismatches = [];
+  for (const [selector, value] of pairs) {
+    const shown = await text(page, selector);
+    if (!agrees(shown, value)) mismatches.push(`${selector}: page ${shown}, /result ${value}`);
+  }
+  check(mismatches.length === 0, `${tag}: ${pairs.length} result numbers on the page equal GET /result`,
+        mismatches.join('; '));
+  const verdict = await data(page, '#verdict', 'verdict');
+  check(verdict === result.quality.verdict, `${tag}: verdict on the page is /result's (${verdict})`);
+  const codes = await page.locator('#issues li').evaluateAll((items) => items.map((li) => li.dataset.code));
+  const expected = (result.quality.issues || []).map((issue) => issue.code);
+  check(JSON.stringify(codes) === JSON.stringify(expected), `${tag}: issues on the page are /result's`,
+        `page ${codes}, /result ${expected}`);
+}
+
+async function checkPlotPoints(page, samples, cap, withCalibrated, tag) {
+  const expected = Math.min(samples, cap);
+  const counts = await page.locator('canvas.plot3d, canvas.plot2d')
+                     .evaluateAll((els) => els.map((el) => [el.id, Number(el.dataset.points)]));
+  const wrong = counts.filter(([id, n]) => n !== (id.startsWith('cal') && !withCalibrated ? 0 : expected));
+  check(counts.length === 8 && wrong.length === 0,
+        `${tag}: all 8 plots draw ${withCalibrated ? expected : `${expected} raw / 0 calibrated`} points ` +
+            `(samples ${samples}, cap ${cap})`,
+        JSON.stringify(counts));
+}
+
+// Reads the coverage canvas's pixels at each cell's center: lit (green) cells must be exactly
+// the regions marked hit in the status.
+async function litCells(page) {
+  return page.locator('#coverage').evaluate((canvas) => {
+    const [left, top, cellW, cellH] = canvas.dataset.grid.split(',').map(Number);
+    const ratio = canvas.width / canvas.clientWidth;
+    const ctx = canvas.getContext('2d');
+    let lit = '';
+    for (let band = 0; band < 10; band++) {
+      for (let sector = 0; sector < 10; sector++) {
+        const x = (left + (sector + 0.5) * cellW) * ratio;
+        const y = (top + (9 - band + 0.5) * cellH) * ratio;
+        const [r, g] = ctx.getImageData(Math.round(x), Math.round(y), 1, 1).data;
+        lit += g > r + 40 ? '1' : '0';
+      }
+    }
+    return lit;
+  });
+}
+
+async function downloadText(page, selector) {
+  const [download] = await Promise.all([page.waitForEvent('download', { timeout: 10000 }), page.click(selector)]);
+  const file = await download.path();
+  return [download.suggestedFilename(), fs.readFileSync(file, 'utf8')];
+}
+
+async function startStopFit(page, base, headers, minSamples, tag) {
+  await page.fill('#label', `browser ${tag}`);
+  await page.click('#start');
+  await waitFor('state collecting', async () => (await text(page, '#state')) === 'collecting');
+  check(true, `${tag}: Start from the page began collecting`);
+
+  // The coverage map fills while collecting: sample the page's hit count as samples land.
+  const hits = [];
+  await waitFor(`${minSamples} samples`, async () => {
+    hits.push(Number(await data(page, '#coverage', 'hit')));
+    return Number(await text(page, '#samples')) >= minSamples;
+  }, 30000, 250);
+  const grows = hits.every((n, i) => i === 0 || n >= hits[i - 1]);
+  check(hits[hits.length - 1] > hits[0] && grows && new Set(hits).size >= 3,
+        `${tag}: coverage map fills while collecting (hit counts ${hits[0]} → ${hits[hits.length - 1]})`,
+        hits.join(','));
+
+  await page.click('#stop');
+  await waitFor('state stopped', async () => (await text(page, '#state')) === 'stopped');
+  const status = await apiJson(base, '/status', headers);
+  check(status.session.state === 'stopped' && status.session.stop_reason === 'requested',
+        `${tag}: Stop from the page stopped the session (stop_reason requested)`);
+  await waitFor('the page to show the final coverage',
+                async () => Number(await data(page, '#coverage', 'hit')) === status.session.coverage.regions_hit);
+  const lit = await litCells(page);
+  check(lit === status.session.coverage.hit, `${tag}: lit map cells are exactly the hit regions`,
+        `page ${lit}\n/status ${status.session.coverage.hit}`);
+  await waitFor('the final sample count', async () => (await text(page, '#samples')) === String(status.session.samples));
+  check(true, `${tag}: sample count on the page equals /status (${status.session.samples})`);
+  check(status.session.label === `browser ${tag}`, `${tag}: the label typed on the page names the session`);
+
+  const csv = await apiText(base, '/samples', headers);
+  const samples = csvRows(csv);
+  await waitFor('the page to load every sample',
+                async () => Number(await data(page, '#figure-card', 'samples')) === samples);
+  return samples;
+}
+
+async function fitAndCompare(page, base, headers, model, form, tag) {
+  const before = await apiJson(base, '/status', headers);
+  const seqBefore = before.latest_result ? before.latest_result.result_seq : -1;
+  await page.selectOption('#model', model);
+  await page.selectOption('#form', form);
+  await page.click('#fit');
+  const status = await waitFor('a new result', async () => {
+    const s = await apiJson(base, '/status', headers);
+    return s.latest_result && s.latest_result.result_seq > seqBefore ? s : null;
+  });
+  await waitFor('the result on the page', async () => (await data(page, '#verdict', 'verdict')) !== 'none' &&
+                                                     !(await page.locator('#result').isHidden()));
+  const result = await apiJson(base, '/result', headers);
+  check(result.quality.verdict === status.latest_result.verdict,
+        `${tag}: Fit from the page made a result (verdict ${result.quality.verdict}, model ${result.calibration.model})`);
+  if (model !== 'auto') check(result.calibration.model === model, `${tag}: the fit used the selected model ${model}`);
+  await checkResultMatches(page, result, tag);
+  return result;
+}
+
+// ------------------------------------------------------------------ browser
+
+const CHROMIUM_ARGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+                       '--disable-background-networking', '--disable-component-update', '--disable-sync'];
+
+async function openBrowser() {
+  const userDataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'magcal-chromium-'));
+  cleanups.push(() => fs.rmSync(userDataDir, { recursive: true, force: true }));
+  const context = await chromium.launchPersistentContext(userDataDir, {
+    executablePath: CHROMIUM,
+    headless: true,
+    args: CHROMIUM_ARGS,
+    viewport: { width: 1280, height: 900 },
+    acceptDownloads: true,
+  });
+  cleanups.push(() => context.close());
+  return context;
+}
+
+function watchPage(page, tag) {
+  const problems = [];
+  page.on('pageerror', (error) => problems.push(`${tag} page error: ${error.message}`));
+  page.on('console', (message) => {
+    if (message.type() === 'error' && !/status of (401|404|409)/.test(message.text())) {
+      problems.push(`${tag} console error: ${message.text()}`);
+    }
+  });
+  page.on('request', (request) => {
+    const url = new URL(request.url());
+    if (!['127.0.0.1', 'localhost'].includes(url.hostname) && !['data:', 'blob:'].includes(url.protocol)) {
+      problems.push(`${tag} request left the rig: ${request.url()}`);
+    }
+  });
+  return problems;
+}
+
+// ------------------------------------------------------------------ part 1: no token
+
+async function partOpen(context) {
+  const { base } = await startDaemon('open');
+  const page = await context.newPage();
+  const problems = watchPage(page, 'open');
+  await page.goto(`${base}/?max_points=${PART1_CAP}`);
+  check(await page.title() === 'magcal — magnetometer calibration', 'page loads from GET /');
+  await waitFor('the live stream', async () => (await data(page, '#stream', 'state')) === 'live');
+  const count0 = Number(await data(page, 'body', 'statusCount'));
+  await sleep(1500);
+  const count1 = Number(await data(page, 'body', 'statusCount'));
+  check(count1 > count0, `status updates stream in without reloading (${count0} → ${count1} events)`);
+  check(await text(page, '#state') === 'idle', 'page shows the idle state');
+  check(await data(page, '#device', 'connected') === 'true', 'page shows the simulated device connected');
+  check(await page.locator('#token-overlay').isHidden(), 'no token asked when none is configured');
+
+  const samples = await startStopFit(page, base, {}, PART1_SAMPLES, 'open');
+  check(samples > PART1_CAP, `collected more samples (${samples}) than the drawing cap (${PART1_CAP})`);
+  await checkPlotPoints(page, samples, PART1_CAP, false, 'open, before fit');
+
+  const result = await fitAndCompare(page, base, {}, 'full', 'upper', 'open');
+  await waitFor('the calibrated plots', async () => Number(await data(page, '#cal-3d', 'points')) > 0);
+  await checkPlotPoints(page, samples, PART1_CAP, true, 'open, after fit');
+  check(result.samples.total === samples, `the fit used every sample (${result.samples.total}), not the thinned set`);
+
+  // Turning the 3-D view with the mouse.
+  const yaw0 = Number(await data(page, '#raw-3d', 'yaw'));
+  await page.locator('#raw-3d').scrollIntoViewIfNeeded();
+  const box = await page.locator('#raw-3d').boundingBox();
+  await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+  await page.mouse.down();
+  await page.mouse.move(box.x + box.width / 2 + 80, box.y + box.height / 2 + 20, { steps: 8 });
+  await page.mouse.up();
+  await waitFor('the views to turn', async () => Number(await data(page, '#cal-3d', 'yaw')) !== yaw0, 3000);
+  check(true, 'dragging turns the 3-D views');
+
+  for (const [selector, format] of [['a[data-format="json"]', null], ['a[data-format="c"]', 'c'],
+                                    ['a[data-format="ardupilot"]', 'ardupilot'], ['a[data-format="px4"]', 'px4']]) {
+    const [name, body] = await downloadText(page, selector);
+    const expected = await apiText(base, format ? `/result?format=${format}` : '/result');
+    check(body === expected, `download ${name} equals GET /result${format ? `?format=${format}` : ''}`);
+  }
+
+  // An error from the API is shown: Stop while nothing is collecting answers 409.
+  await page.locator('#stop').evaluate((button) => {
+    button.disabled = false;
+    button.click();
+  });
+  await waitFor('the error message', async () => !(await page.locator('#error').isHidden()), 5000);
+  const error = await text(page, '#error');
+  check(/stop: \S+: ./.test(error), `API error is shown on the page ("${error}")`);
+
+  await page.screenshot({ path: path.join(outDir, 'browser-page.png'), fullPage: true });
+  await page.setViewportSize({ width: 390, height: 844 });
+  await sleep(500);
+  await page.screenshot({ path: path.join(outDir, 'browser-page-phone.png'), fullPage: true });
+  check(problems.length === 0, 'no page errors, console errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+}
+
+// ------------------------------------------------------------------ part 2: with a token
+
+async function partToken(context) {
+  const token = `browser-test-${process.pid}-${Date.now()}`;
+  const tokenDir = fs.mkdtempSync(path.join(os.tmpdir(), 'magcal-token-'));
+  cleanups.push(() => fs.rmSync(tokenDir, { recursive: true, force: true }));
+  const tokenFile = path.join(tokenDir, 'token');
+  fs.writeFileSync(tokenFile, `${token}\n`, { mode: 0o600 });
+  const { base } = await startDaemon('token', ['--token-file', tokenFile]);
+  const headers = { Authorization: `Bearer ${token}` };
+  check((await fetch(`${base}/status`)).status === 401, 'the daemon refuses /status without the token');
+
+  const page = await context.newPage();
+  const problems = watchPage(page, 'token');
+  await page.goto(`${base}/`);
+  await waitFor('the token form', async () => !(await page.locator('#token-overlay').isHidden()), 10000);
+  check(true, 'the page asks for the token');
+  await page.fill('#token', token);
+  await page.click('#token-submit');
+  await waitFor('the live stream with the token', async () => (await data(page, '#stream', 'state')) === 'live');
+  check(await text(page, '#state') === 'idle', 'with the token the page shows the status');
+
+  const samples = await startStopFit(page, base, headers, PART2_SAMPLES, 'token');
+  await fitAndCompare(page, base, headers, 'auto', 'symmetric', 'token');
+  await waitFor('the calibrated plots', async () => Number(await data(page, '#cal-3d', 'points')) > 0);
+  await checkPlotPoints(page, samples, 4000, true, 'token');
+  const [name, body] = await downloadText(page, 'a[data-format="c"]');
+  check(body === await apiText(base, '/result?format=c', headers), `with the token, download ${name} works`);
+  check(await data(page, 'body', 'tokenPrompts') === '1', 'the token was asked for exactly once');
+
+  await page.reload();
+  await waitFor('the live stream after reload', async () => (await data(page, '#stream', 'state')) === 'live');
+  await waitFor('the result after reload', async () => !(await page.locator('#result').isHidden()));
+  check(await page.locator('#token-overlay').isHidden() && !(await data(page, 'body', 'tokenPrompts')),
+        'after a reload the tab keeps the token (not asked again)');
+  check(problems.length === 0, 'token: no page errors, console errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+}
+
+// ------------------------------------------------------------------ main
+
+let failed = false;
+try {
+  check(fs.existsSync(magcald), `magcald exists (${magcald})`);
+  const context = await openBrowser();
+  await partOpen(context);
+  await partToken(context);
+} catch (error) {
+  failed = true;
+  console.error(error && error.stack ? error.stack : error);
+} finally {
+  for (const cleanup of cleanups.reverse()) {
+    try {
+      await cleanup();
+    } catch (error) {
+      console.error(`cleanup: ${error.message}`);
+    }
+  }
+}
+console.log(`${passed} checks passed${failed ? ', then one failed' : ''}; screenshots in ${outDir}`);
+process.exit(failed ? 1 : 0);
