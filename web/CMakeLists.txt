@@ -1,1 +1,29 @@
-# placeholder: filled in by the owner of web/
+# magcal_web: the HTTP layer (cpp-httplib only here). See web/include/magcal/web/service.hpp and
+# web/API.md. cpp-httplib 0.11.4 is a compiled library; its pkg-config cflags (OpenSSL/zlib/brotli
+# support macros) must reach every file that includes httplib.h, so they come with the target.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+
+# The page: every file in web/static/ becomes a byte array in static_assets.cpp. The glob is
+# re-checked at each build (CONFIGURE_DEPENDS), so a new file is picked up; an edited one re-runs
+# the generator through DEPENDS.
+file(GLOB MAGCAL_WEB_STATIC_FILES CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/static/*")
+set(MAGCAL_WEB_ASSETS_CPP "${CMAKE_CURRENT_BINARY_DIR}/static_assets.cpp")
+add_custom_command(
+  OUTPUT "${MAGCAL_WEB_ASSETS_CPP}"
+  COMMAND "${CMAKE_COMMAND}" -DSTATIC_DIR=${CMAKE_CURRENT_SOURCE_DIR}/static
+          -DOUTPUT=${MAGCAL_WEB_ASSETS_CPP} -P ${CMAKE_CURRENT_SOURCE_DIR}/cmake/embed_static.cmake
+  DEPENDS ${MAGCAL_WEB_STATIC_FILES} "${CMAKE_CURRENT_SOURCE_DIR}/cmake/embed_static.cmake"
+  COMMENT "Embedding web/static/ into magcal_web"
+  VERBATIM)
+
+add_library(magcal_web
+  src/http_server.cpp
+  src/connection_server.cpp
+  src/auth.cpp
+  "${MAGCAL_WEB_ASSETS_CPP}")
+target_include_directories(magcal_web PUBLIC include PRIVATE src)
+target_link_libraries(magcal_web
+  PUBLIC nlohmann_json::nlohmann_json
+  PRIVATE PkgConfig::HTTPLIB Threads::Threads magcal_warnings)
+target_compile_definitions(magcal_web PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")

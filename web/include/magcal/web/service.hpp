@@ -9,6 +9,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <string_view>
 
 #include <nlohmann/json.hpp>
 
@@ -32,13 +33,13 @@ class Service {
  public:
   virtual ~Service() = default;
   virtual Reply start_session(const nlohmann::json& body) = 0;  // POST /start; body null if empty
-  virtual Reply stop_session() = 0;                              // POST /stop
-  virtual Reply fit(const nlohmann::json& body) = 0;             // POST /fit; body null if empty
+  virtual Reply stop_session() = 0;                             // POST /stop
+  virtual Reply fit(const nlohmann::json& body) = 0;            // POST /fit; body null if empty
   // GET /result[?format=c|ardupilot|px4]; format nullopt = JSON.
   virtual Reply result(const std::optional<std::string>& format) = 0;
-  virtual nlohmann::json status() = 0;  // GET /status, and the payload of /events
-  virtual Reply samples() = 0;          // GET /samples: CSV "x,y,z" with a header
-  virtual Reply sessions() = 0;         // GET /sessions
+  virtual nlohmann::json status() = 0;               // GET /status, and the payload of /events
+  virtual Reply samples() = 0;                       // GET /samples: CSV "x,y,z" with a header
+  virtual Reply sessions() = 0;                      // GET /sessions
   virtual Reply session(const std::string& id) = 0;  // GET /sessions/{id}
   virtual Reply session_result(const std::string& id, const std::optional<std::string>& format) = 0;
   virtual std::string metrics() = 0;  // Prometheus text exposition, names prefixed magcal_
@@ -46,14 +47,31 @@ class Service {
 
 struct ServerOptions {
   std::string host = "127.0.0.1";
-  int port = 8750;                    // 0 = any free port (tests)
-  std::optional<std::string> token;   // bearer token; required for non-loopback hosts
+  int port = 8750;                   // 0 = any free port (tests)
+  std::optional<std::string> token;  // bearer token; required for non-loopback hosts
   std::size_t max_body_bytes = 64 * 1024;
   std::size_t worker_threads = 8;
   std::chrono::milliseconds read_timeout{5000};
   std::chrono::milliseconds write_timeout{5000};
   std::chrono::milliseconds events_interval{250};  // /events status period
+
+  // Added by web/: further limits (defaults suit a bench rig; see web/API.md "Limits").
+  std::chrono::milliseconds keep_alive_timeout{5000};  // idle time before a connection is closed
+  std::size_t keep_alive_max_requests = 100;           // requests per connection, then close
+  std::size_t max_connections = 256;                   // open connections; more are closed at once
+  std::size_t max_header_bytes = 16 * 1024;            // request line + headers, all together
+  std::size_t max_header_lines = 100;                  // request line + header lines
+  std::size_t max_event_streams = 0;                   // concurrent /events; 0 = worker_threads / 2
+  bool access_log = false;                             // one debug line per request on stderr
 };
+
+// True for "localhost", 127.0.0.0/8 and ::1 (the hosts that may listen without a token).
+bool is_loopback_host(const std::string& host);
+
+// Checks an Authorization header value against the token: "Bearer <token>" (scheme
+// case-insensitive). The time taken depends only on the lengths, never on where the first
+// difference is.
+bool bearer_token_matches(std::string_view authorization, std::string_view token);
 
 class HttpServer {
  public:
@@ -65,9 +83,11 @@ class HttpServer {
 
   // Binds the listening socket; returns the bound port. Throws std::runtime_error on failure.
   int bind();
+  int port() const;  // the bound port (after bind()), else -1
   // Serves until stop(); call from a thread of its own after bind().
   void serve();
-  // Stops accepting, finishes in-flight requests, ends event streams. Safe from any thread.
+  // Stops accepting, finishes in-flight requests, ends event streams. Safe from any thread;
+  // waits until serve() has returned (unless called from a request handler).
   void stop();
 
  private:

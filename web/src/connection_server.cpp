@@ -1,0 +1,516 @@
+#include "connection_server.hpp"
+
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <netdb.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <poll.h>
+#include <sys/eventfd.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <stdexcept>
+
+#include <nlohmann/json.hpp>
+
+namespace magcal::web::detail {
+namespace {
+
+thread_local Connection* tls_connection = nullptr;
+thread_local bool tls_worker = false;
+
+int poll_timeout_ms(Clock::time_point until) {
+  const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(until - Clock::now());
+  if (left.count() <= 0) return 0;
+  return static_cast<int>(std::min<long long>(left.count(), 60'000));
+}
+
+bool wait_writable(int fd, std::chrono::milliseconds timeout) {
+  pollfd p{fd, POLLOUT, 0};
+  for (;;) {
+    const int r = ::poll(&p, 1, static_cast<int>(timeout.count()));
+    if (r < 0 && errno == EINTR) continue;
+    return r > 0 && (p.revents & (POLLERR | POLLHUP | POLLNVAL)) == 0;
+  }
+}
+
+// Writes all of `data` or gives up after a write timeout per wait.
+bool send_all(int fd, const char* data, std::size_t size, std::chrono::milliseconds timeout) {
+  std::size_t sent = 0;
+  while (sent < size) {
+    const ssize_t n = ::send(fd, data + sent, size - sent, MSG_NOSIGNAL);
+    if (n > 0) {
+      sent += static_cast<std::size_t>(n);
+    } else if (n < 0 && errno == EINTR) {
+      continue;
+    } else if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
+      if (!wait_writable(fd, timeout)) return false;
+    } else {
+      return false;
+    }
+  }
+  return true;
+}
+
+const char* reason_phrase(int status) {
+  switch (status) {
+    case 408:
+      return "Request Timeout";
+    case 414:
+      return "URI Too Long";
+    case 431:
+      return "Request Header Fields Too Large";
+    case 503:
+      return "Service Unavailable";
+    default:
+      return "Error";
+  }
+}
+
+// A complete error response written straight to the socket (no httplib Response exists yet).
+std::string direct_response(int status, const char* code, const char* message) {
+  const nlohmann::json body = {{"error", {{"code", code}, {"message", message}}}};
+  const std::string text = body.dump();
+  std::string out = "HTTP/1.1 " + std::to_string(status) + " " + reason_phrase(status) + "\r\n";
+  out += "Content-Type: application/json\r\n";
+  out += "Content-Length: " + std::to_string(text.size()) + "\r\n";
+  out += "Cache-Control: no-store\r\nX-Content-Type-Options: nosniff\r\n";
+  if (status == 503) out += "Retry-After: 1\r\n";
+  out += "Connection: close\r\n\r\n";
+  out += text;
+  return out;
+}
+
+void set_nonblocking(int fd) {
+  const int flags = ::fcntl(fd, F_GETFL, 0);
+  if (flags >= 0) ::fcntl(fd, F_SETFL, flags | O_NONBLOCK);
+}
+
+std::string address_text(const sockaddr_storage& addr, int& port) {
+  char text[INET6_ADDRSTRLEN] = {};
+  if (addr.ss_family == AF_INET) {
+    sockaddr_in in{};
+    std::memcpy(&in, &addr, sizeof in);
+    ::inet_ntop(AF_INET, &in.sin_addr, text, sizeof text);
+    port = ntohs(in.sin_port);
+  } else if (addr.ss_family == AF_INET6) {
+    sockaddr_in6 in6{};
+    std::memcpy(&in6, &addr, sizeof in6);
+    ::inet_ntop(AF_INET6, &in6.sin6_addr, text, sizeof text);
+    port = ntohs(in6.sin6_port);
+  }
+  return text;
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------- ConnectionStream
+
+ConnectionStream::ConnectionStream(int fd, const ConnectionLimits& limits, int stop_fd,
+                                   ConnectionCounters& counters)
+    : fd_(fd), stop_fd_(stop_fd), limits_(limits), counters_(counters) {
+  begin_request();
+}
+
+void ConnectionStream::begin_request() {
+  phase_ = Phase::headers;
+  header_bytes_ = 0;
+  header_lines_ = 0;
+  header_deadline_ = Clock::now() + limits_.header_timeout;
+}
+
+ConnectionStream::Wait ConnectionStream::wait_readable(Clock::time_point until) const {
+  pollfd p[2] = {{fd_, POLLIN, 0}, {stop_fd_, POLLIN, 0}};
+  for (;;) {
+    const int r = ::poll(p, 2, poll_timeout_ms(until));
+    if (r < 0 && errno == EINTR) continue;
+    if (r < 0) return Wait::error;
+    if (p[0].revents != 0) return Wait::ready;  // data, EOF or error: recv() tells which
+    if (p[1].revents != 0) return Wait::stopped;
+    if (Clock::now() >= until) return Wait::timeout;
+  }
+}
+
+ssize_t ConnectionStream::fill() {
+  for (;;) {
+    const ssize_t n = ::recv(fd_, buffer_, sizeof buffer_, 0);
+    if (n < 0 && errno == EINTR) continue;
+    if (n > 0) {
+      read_pos_ = 0;
+      read_len_ = static_cast<std::size_t>(n);
+    }
+    return n;
+  }
+}
+
+bool ConnectionStream::is_readable() const {
+  if (has_buffered()) return true;
+  return wait_readable(Clock::now() + limits_.read_timeout) == Wait::ready;
+}
+
+bool ConnectionStream::is_writable() const {
+  return !rejected() && wait_writable(fd_, limits_.write_timeout);
+}
+
+void ConnectionStream::reject(int status, const char* code, const char* message) {
+  if (rejected()) return;
+  rejected_status_ = status;
+  const std::string reply = direct_response(status, code, message);
+  send_all(fd_, reply.data(), reply.size(), limits_.write_timeout);
+}
+
+ssize_t ConnectionStream::read(char* ptr, size_t size) {
+  if (rejected() || size == 0) return -1;
+  if (phase_ == Phase::headers) {
+    // httplib reads the request line and headers one byte at a time; count them here.
+    if (header_bytes_ >= limits_.max_header_bytes || header_lines_ >= limits_.max_header_lines) {
+      ++counters_.header_too_large;
+      if (header_lines_ == 0) {
+        reject(414, "URI_TOO_LONG", "request line too long");
+      } else {
+        reject(431, "HEADERS_TOO_LARGE", "request headers too large or too many");
+      }
+      return -1;
+    }
+    size = std::min(size, limits_.max_header_bytes - header_bytes_);
+  }
+  if (!has_buffered()) {
+    const auto until = phase_ == Phase::headers
+                           ? header_deadline_
+                           : std::min(header_deadline_, Clock::now() + limits_.read_timeout);
+    switch (wait_readable(phase_ == Phase::headers ? header_deadline_ : until)) {
+      case Wait::ready:
+        break;
+      case Wait::timeout:
+        // Only a request that has begun gets an answer; a silent connection is just closed.
+        if (phase_ == Phase::headers && header_bytes_ > 0) {
+          ++counters_.header_timeout;
+          reject(408, "REQUEST_TIMEOUT", "request headers not received in time");
+        }
+        return -1;
+      case Wait::stopped:
+        return -1;
+      case Wait::error:
+        return -1;
+    }
+    const ssize_t n = fill();
+    if (n <= 0) return n;
+  }
+  const std::size_t n = std::min(size, read_len_ - read_pos_);
+  std::memcpy(ptr, buffer_ + read_pos_, n);
+  read_pos_ += n;
+  if (phase_ == Phase::headers) {
+    header_bytes_ += n;
+    header_lines_ += static_cast<std::size_t>(std::count(ptr, ptr + n, '\n'));
+  }
+  return static_cast<ssize_t>(n);
+}
+
+bool ConnectionStream::read_body(std::size_t length, std::string& out) {
+  phase_ = Phase::body;
+  out.clear();
+  out.reserve(length);
+  while (out.size() < length) {
+    if (!has_buffered()) {
+      if (wait_readable(Clock::now() + limits_.read_timeout) != Wait::ready) return false;
+      if (fill() <= 0) return false;
+    }
+    const std::size_t n = std::min(length - out.size(), read_len_ - read_pos_);
+    out.append(buffer_ + read_pos_, n);
+    read_pos_ += n;
+  }
+  return true;
+}
+
+ssize_t ConnectionStream::write(const char* ptr, size_t size) {
+  if (rejected()) return -1;
+  if (!send_all(fd_, ptr, size, limits_.write_timeout)) return -1;
+  return static_cast<ssize_t>(size);
+}
+
+void ConnectionStream::get_remote_ip_and_port(std::string& ip, int& port) const {
+  sockaddr_storage addr{};
+  socklen_t len = sizeof addr;
+  port = 0;
+  if (::getpeername(fd_, reinterpret_cast<sockaddr*>(&addr), &len) == 0) {
+    ip = address_text(addr, port);
+  }
+}
+
+void ConnectionStream::get_local_ip_and_port(std::string& ip, int& port) const {
+  sockaddr_storage addr{};
+  socklen_t len = sizeof addr;
+  port = 0;
+  if (::getsockname(fd_, reinterpret_cast<sockaddr*>(&addr), &len) == 0) {
+    ip = address_text(addr, port);
+  }
+}
+
+// ---------------------------------------------------------------- ConnectionServer
+
+ConnectionServer::ConnectionServer(ConnectionLimits limits) : limits_(limits) {
+  wake_fd_ = ::eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
+  stop_fd_ = ::eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
+  if (wake_fd_ < 0 || stop_fd_ < 0) throw std::runtime_error("eventfd failed");
+  limits_.worker_threads = std::max<std::size_t>(limits_.worker_threads, 1);
+}
+
+ConnectionServer::~ConnectionServer() {
+  request_stop();
+  {
+    std::lock_guard lock(mutex_);
+    workers_exit_ = true;
+  }
+  work_ready_.notify_all();
+  for (auto& t : workers_) {
+    if (t.joinable()) t.join();
+  }
+  if (listen_fd_ >= 0) ::close(listen_fd_);
+  ::close(wake_fd_);
+  ::close(stop_fd_);
+}
+
+Connection* ConnectionServer::current_connection() {
+  return tls_connection;
+}
+bool ConnectionServer::on_worker_thread() {
+  return tls_worker;
+}
+
+int ConnectionServer::bind_listener(const std::string& host, int port) {
+  if (listen_fd_ >= 0) throw std::runtime_error("already bound");
+  addrinfo hints{};
+  hints.ai_family = AF_UNSPEC;
+  hints.ai_socktype = SOCK_STREAM;
+  hints.ai_flags = AI_PASSIVE | AI_NUMERICSERV;
+  addrinfo* found = nullptr;
+  const std::string service = std::to_string(port);
+  const int gai =
+      ::getaddrinfo(host.empty() ? nullptr : host.c_str(), service.c_str(), &hints, &found);
+  if (gai != 0) {
+    throw std::runtime_error("cannot resolve listen host '" + host + "': " + ::gai_strerror(gai));
+  }
+  std::string last_error = "no address";
+  for (addrinfo* ai = found; ai != nullptr; ai = ai->ai_next) {
+    const int fd = ::socket(ai->ai_family, ai->ai_socktype | SOCK_CLOEXEC, ai->ai_protocol);
+    if (fd < 0) {
+      last_error = std::strerror(errno);
+      continue;
+    }
+    const int on = 1;
+    ::setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &on, sizeof on);
+    if (::bind(fd, ai->ai_addr, ai->ai_addrlen) == 0 && ::listen(fd, 128) == 0) {
+      listen_fd_ = fd;
+      break;
+    }
+    last_error = std::strerror(errno);
+    ::close(fd);
+  }
+  ::freeaddrinfo(found);
+  if (listen_fd_ < 0) {
+    throw std::runtime_error("cannot listen on " + host + ":" + service + ": " + last_error);
+  }
+  set_nonblocking(listen_fd_);
+  // httplib's chunked writer (used by /events) runs while svr_sock_ is valid.
+  svr_sock_ = listen_fd_;
+  sockaddr_storage addr{};
+  socklen_t len = sizeof addr;
+  ::getsockname(listen_fd_, reinterpret_cast<sockaddr*>(&addr), &len);
+  int bound_port = 0;
+  address_text(addr, bound_port);
+  return bound_port;
+}
+
+void ConnectionServer::wake() {
+  const std::uint64_t one = 1;
+  [[maybe_unused]] const ssize_t n = ::write(wake_fd_, &one, sizeof one);
+}
+
+void ConnectionServer::request_stop() {
+  if (stopping_.exchange(true)) return;
+  svr_sock_ = INVALID_SOCKET;  // ends httplib's chunked content loops
+  const std::uint64_t one = 1;
+  [[maybe_unused]] const ssize_t n = ::write(stop_fd_, &one, sizeof one);
+  wake();
+}
+
+void ConnectionServer::close_connection(std::unique_ptr<Connection> conn, bool linger) {
+  const int fd = conn->stream.fd();
+  if (linger) {
+    // Let the reply reach the client before the close: closing with unread input sends an RST,
+    // which can destroy the reply in the client's buffer. Drain briefly, bounded in time and bytes.
+    ::shutdown(fd, SHUT_WR);
+    const auto until = Clock::now() + std::chrono::milliseconds(300);
+    std::size_t drained = 0;
+    char sink[4096];
+    while (drained < 1024 * 1024) {
+      pollfd p{fd, POLLIN, 0};
+      if (::poll(&p, 1, poll_timeout_ms(until)) <= 0) break;
+      const ssize_t n = ::recv(fd, sink, sizeof sink, 0);
+      if (n <= 0) break;
+      drained += static_cast<std::size_t>(n);
+    }
+  }
+  ::close(fd);
+  --counters_.open;
+}
+
+void ConnectionServer::dispatch(std::unique_ptr<Connection> conn) {
+  {
+    std::lock_guard lock(mutex_);
+    if (work_.size() < limits_.max_queued) {
+      work_.push_back(std::move(conn));
+      conn = nullptr;
+    }
+  }
+  if (conn == nullptr) {
+    work_ready_.notify_one();
+    return;
+  }
+  ++counters_.refused_busy;
+  const std::string reply = direct_response(503, "BUSY", "server busy, retry");
+  send_all(conn->stream.fd(), reply.data(), reply.size(), std::chrono::milliseconds(100));
+  if (direct_reply_) direct_reply_(503);
+  close_connection(std::move(conn), false);
+}
+
+void ConnectionServer::park(std::unique_ptr<Connection> conn) {
+  {
+    std::lock_guard lock(mutex_);
+    parked_.push_back(std::move(conn));
+  }
+  wake();
+}
+
+void ConnectionServer::accept_ready(std::vector<std::unique_ptr<Connection>>& idle) {
+  for (;;) {
+    const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
+    if (fd < 0) return;  // EAGAIN, or EMFILE: poll again later
+    ++counters_.accepted;
+    if (static_cast<std::size_t>(std::max<std::int64_t>(counters_.open, 0)) >=
+        limits_.max_connections) {
+      ++counters_.refused_too_many;
+      ::close(fd);
+      continue;
+    }
+    const int on = 1;
+    ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &on, sizeof on);
+    ++counters_.open;
+    auto conn = std::make_unique<Connection>(fd, limits_, stop_fd_, counters_);
+    // A new connection waits like an idle one: it gets a worker once it sends something.
+    conn->idle_deadline = Clock::now() + limits_.header_timeout;
+    idle.push_back(std::move(conn));
+  }
+}
+
+void ConnectionServer::run() {
+  if (listen_fd_ < 0) throw std::logic_error("run() before bind_listener()");
+  for (std::size_t i = 0; i < limits_.worker_threads; ++i) {
+    workers_.emplace_back([this] { worker_loop(); });
+  }
+  std::vector<std::unique_ptr<Connection>> idle;
+  std::vector<pollfd> fds;
+  while (!stopping_) {
+    {
+      std::lock_guard lock(mutex_);
+      for (auto& c : parked_) idle.push_back(std::move(c));
+      parked_.clear();
+    }
+    fds.clear();
+    fds.push_back({listen_fd_, POLLIN, 0});
+    fds.push_back({wake_fd_, POLLIN, 0});
+    auto next_deadline = Clock::now() + std::chrono::seconds(60);
+    for (const auto& c : idle) {
+      fds.push_back({c->stream.fd(), POLLIN, 0});
+      next_deadline = std::min(next_deadline, c->idle_deadline);
+    }
+    const int r = ::poll(fds.data(), fds.size(), poll_timeout_ms(next_deadline));
+    if (r < 0 && errno != EINTR) break;
+    if (fds[1].revents != 0) {
+      std::uint64_t value = 0;
+      [[maybe_unused]] const ssize_t n = ::read(wake_fd_, &value, sizeof value);
+    }
+    const auto now = Clock::now();
+    std::vector<std::unique_ptr<Connection>> still_idle;
+    still_idle.reserve(idle.size());
+    for (std::size_t i = 0; i < idle.size(); ++i) {
+      if (r > 0 && fds[i + 2].revents != 0) {
+        dispatch(std::move(idle[i]));
+      } else if (now >= idle[i]->idle_deadline) {
+        ++counters_.idle_closed;
+        close_connection(std::move(idle[i]), false);
+      } else {
+        still_idle.push_back(std::move(idle[i]));
+      }
+    }
+    idle.swap(still_idle);
+    if (r > 0 && fds[0].revents != 0) accept_ready(idle);
+  }
+  // Stop: no more accepts; idle connections are closed; workers finish what they hold.
+  ::close(listen_fd_);
+  listen_fd_ = -1;
+  for (auto& c : idle) close_connection(std::move(c), false);
+  idle.clear();
+  {
+    std::lock_guard lock(mutex_);
+    workers_exit_ = true;
+  }
+  work_ready_.notify_all();
+  for (auto& t : workers_) t.join();
+  workers_.clear();
+  std::lock_guard lock(mutex_);
+  for (auto& c : parked_) close_connection(std::move(c), false);
+  parked_.clear();
+}
+
+void ConnectionServer::worker_loop() {
+  tls_worker = true;
+  for (;;) {
+    std::unique_ptr<Connection> conn;
+    {
+      std::unique_lock lock(mutex_);
+      work_ready_.wait(lock, [&] { return workers_exit_ || !work_.empty(); });
+      if (work_.empty()) return;  // exit only once the queue is drained
+      conn = std::move(work_.front());
+      work_.pop_front();
+    }
+    serve_connection(std::move(conn));
+  }
+}
+
+void ConnectionServer::serve_connection(std::unique_ptr<Connection> conn) {
+  for (;;) {
+    conn->stream.begin_request();
+    const bool last = stopping_ || conn->requests + 1 >= limits_.keep_alive_max_requests;
+    bool client_closes = false;
+    bool ok = false;
+    tls_connection = conn.get();
+    try {
+      ok = process_request(conn->stream, last, client_closes, setup_request_);
+    } catch (const std::exception& e) {
+      // Outside routing (e.g. in a content provider): httplib does not catch these.
+      std::fprintf(stderr, "<3>magcal-web: request failed: %s\n", e.what());
+    } catch (...) {
+      std::fprintf(stderr, "<3>magcal-web: request failed\n");
+    }
+    tls_connection = nullptr;
+    ++conn->requests;
+    if (conn->stream.rejected() && direct_reply_) direct_reply_(conn->stream.rejected_status());
+    const bool reply_then_close = conn->close_after_reply || conn->stream.rejected();
+    if (!ok || last || client_closes || reply_then_close || stopping_) {
+      close_connection(std::move(conn), reply_then_close);
+      return;
+    }
+    if (conn->stream.has_buffered()) continue;  // a pipelined request is already here
+    conn->idle_deadline = Clock::now() + limits_.keep_alive_timeout;
+    park(std::move(conn));
+    return;
+  }
+}
+
+}  // namespace magcal::web::detail

@@ -1,0 +1,174 @@
+// The connection layer under cpp-httplib 0.11.4. httplib parses requests and writes responses
+// (Server::process_request), but its own accept loop is not used: in 0.11.4 every connection holds
+// a pool thread from accept to close (an idle keep-alive or slowloris client holds one for its
+// whole timeout), the request line and headers are read into memory with no size bound and no total
+// deadline, and chunked or length-less request bodies bypass the payload limit. So this layer owns
+// the sockets:
+//  - one poll() thread accepts and parks idle connections; a connection goes to a worker only when
+//    it has bytes to read, so idle connections cost no worker;
+//  - ConnectionStream (the httplib::Stream handed to process_request) caps the request line and
+//    headers in bytes and lines and gives them one total deadline, answering 414/431/408 itself;
+//  - request bodies are read by the router through read_body(), never by httplib.
+#pragma once
+
+#include <sys/types.h>
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstddef>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <httplib.h>
+
+namespace magcal::web::detail {
+
+using Clock = std::chrono::steady_clock;
+
+struct ConnectionLimits {
+  std::size_t worker_threads = 8;
+  std::size_t max_connections = 256;
+  std::size_t max_queued = 256;  // connections waiting for a worker; more get 503
+  std::size_t max_header_bytes = 16 * 1024;
+  std::size_t max_header_lines = 100;
+  std::size_t keep_alive_max_requests = 100;
+  std::chrono::milliseconds header_timeout{5000};  // whole request line + headers
+  std::chrono::milliseconds read_timeout{5000};    // each read of a body
+  std::chrono::milliseconds write_timeout{5000};   // each write
+  std::chrono::milliseconds keep_alive_timeout{5000};
+};
+
+// Counters an operator reads first; all monotonic except the gauges marked so.
+struct ConnectionCounters {
+  std::atomic<std::uint64_t> accepted{0};
+  std::atomic<std::uint64_t> refused_too_many{0};  // over max_connections: closed at once
+  std::atomic<std::uint64_t> refused_busy{0};      // worker queue full: 503
+  std::atomic<std::uint64_t> header_too_large{0};  // 414/431 answered by the stream
+  std::atomic<std::uint64_t> header_timeout{0};    // 408 answered by the stream
+  std::atomic<std::uint64_t> idle_closed{0};       // keep-alive timeout
+  std::atomic<std::int64_t> open{0};               // gauge
+};
+
+// The httplib::Stream of one connection: buffered reads with limits, writes with a timeout.
+class ConnectionStream final : public httplib::Stream {
+ public:
+  ConnectionStream(int fd, const ConnectionLimits& limits, int stop_fd,
+                   ConnectionCounters& counters);
+
+  bool is_readable() const override;
+  bool is_writable() const override;
+  ssize_t read(char* ptr, size_t size) override;
+  ssize_t write(const char* ptr, size_t size) override;
+  void get_remote_ip_and_port(std::string& ip, int& port) const override;
+  void get_local_ip_and_port(std::string& ip, int& port) const override;
+  socket_t socket() const override { return fd_; }
+
+  // Starts the header phase of the next request (byte/line budget, deadline from now).
+  void begin_request();
+  // Reads exactly `length` body bytes (each read waits at most read_timeout). False on
+  // timeout, EOF or stop; the connection must then be closed.
+  bool read_body(std::size_t length, std::string& out);
+  bool has_buffered() const { return read_pos_ < read_len_; }
+  // True once the stream has answered (414/431/408) and the connection is to be closed.
+  bool rejected() const { return rejected_status_ != 0; }
+  int rejected_status() const { return rejected_status_; }
+  int fd() const { return fd_; }
+
+ private:
+  enum class Phase {
+    headers,  // reading the request line and headers for httplib: limits apply
+    body,     // read_body() is reading a body of known length
+  };
+  enum class Wait { ready, timeout, stopped, error };
+  // Waits until the socket is readable (or `until`); also wakes on the server's stop.
+  Wait wait_readable(Clock::time_point until) const;
+  ssize_t fill();  // one recv() into the buffer
+  void reject(int status, const char* code, const char* message);
+
+  int fd_;
+  int stop_fd_;
+  const ConnectionLimits& limits_;
+  ConnectionCounters& counters_;
+  Phase phase_ = Phase::headers;
+  Clock::time_point header_deadline_;
+  std::size_t header_bytes_ = 0;  // consumed in this request's header phase
+  std::size_t header_lines_ = 0;
+  int rejected_status_ = 0;  // the status the stream answered with, 0 = none
+  char buffer_[4096];
+  std::size_t read_pos_ = 0;
+  std::size_t read_len_ = 0;
+};
+
+struct Connection {
+  Connection(int fd, const ConnectionLimits& limits, int stop_fd, ConnectionCounters& counters)
+      : stream(fd, limits, stop_fd, counters) {}
+  ConnectionStream stream;
+  std::size_t requests = 0;         // served on this connection
+  bool close_after_reply = false;   // set by the router: unread body, refused request
+  Clock::time_point idle_deadline;  // while parked
+};
+
+// httplib::Server with our own listener, poll loop and worker pool (see the file comment).
+class ConnectionServer : public httplib::Server {
+ public:
+  using SetupRequest = std::function<void(httplib::Request&)>;
+  // Called for replies the layer writes itself (408/414/431/503) — for the HTTP counters.
+  using DirectReply = std::function<void(int status)>;
+
+  explicit ConnectionServer(ConnectionLimits limits);
+  ~ConnectionServer() override;
+  ConnectionServer(const ConnectionServer&) = delete;
+  ConnectionServer& operator=(const ConnectionServer&) = delete;
+
+  // Binds and listens; returns the port. Throws std::runtime_error.
+  int bind_listener(const std::string& host, int port);
+  // Accepts and serves until request_stop(); then closes idle connections and joins workers.
+  void run();
+  void request_stop();
+  bool stopping() const { return stopping_.load(); }
+
+  void set_setup_request(SetupRequest fn) { setup_request_ = std::move(fn); }
+  void set_direct_reply_observer(DirectReply fn) { direct_reply_ = std::move(fn); }
+
+  ConnectionCounters& counters() { return counters_; }
+  const ConnectionLimits& limits() const { return limits_; }
+
+  // The connection whose request the calling worker thread is handling (nullptr elsewhere).
+  static Connection* current_connection();
+  // True on a worker thread of a server (stop() must not wait there).
+  static bool on_worker_thread();
+
+ private:
+  void worker_loop();
+  void serve_connection(std::unique_ptr<Connection> conn);
+  void park(std::unique_ptr<Connection> conn);  // back to the poll thread
+  void dispatch(std::unique_ptr<Connection> conn);
+  void close_connection(std::unique_ptr<Connection> conn, bool linger);
+  void accept_ready(std::vector<std::unique_ptr<Connection>>& idle);
+  void wake();
+
+  ConnectionLimits limits_;
+  ConnectionCounters counters_;
+  int listen_fd_ = -1;
+  int wake_fd_ = -1;  // eventfd: new parked connections (drained by the poll thread)
+  int stop_fd_ = -1;  // eventfd: written once on stop, never drained, so every poll wakes
+  std::atomic<bool> stopping_{false};
+  SetupRequest setup_request_;
+  DirectReply direct_reply_;
+
+  std::mutex mutex_;
+  std::condition_variable work_ready_;
+  std::deque<std::unique_ptr<Connection>> work_;     // readable, waiting for a worker
+  std::vector<std::unique_ptr<Connection>> parked_;  // from workers, to the poll thread
+  bool workers_exit_ = false;
+  std::vector<std::thread> workers_;
+};
+
+}  // namespace magcal::web::detail

@@ -1,0 +1,694 @@
+// HttpServer: routing, auth, body limits, errors, /events and the embedded page (web/API.md).
+// Every request is answered from httplib's pre-routing handler, so httplib never reads a request
+// body itself (0.11.4 would read chunked or length-less bodies without a limit, decompress gzip
+// bodies and read a too-big body to its end before answering 413).
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <cctype>
+#include <chrono>
+#include <condition_variable>
+#include <cstdio>
+#include <exception>
+#include <limits>
+#include <mutex>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+
+#include <httplib.h>
+
+#include "connection_server.hpp"
+#include "magcal/web/service.hpp"
+#include "static_assets.hpp"
+
+namespace magcal::web {
+namespace {
+
+using httplib::Request;
+using httplib::Response;
+using HandlerResponse = httplib::Server::HandlerResponse;
+
+// The page may load only what the daemon serves itself (issue 5: no request leaves the rig).
+constexpr const char* kPagePolicy =
+    "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; "
+    "connect-src 'self'; font-src 'self'; object-src 'none'; base-uri 'none'; "
+    "form-action 'self'; frame-ancestors 'none'";
+
+constexpr std::size_t kMaxJsonDepth = 32;  // our bodies are flat; deeper is an attack
+
+std::string to_json_text(const nlohmann::json& value) {
+  // Invalid UTF-8 from a label is replaced, never an exception on the way out.
+  return value.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+}
+
+void set_json(Response& res, int status, const nlohmann::json& body) {
+  res.status = status;
+  res.set_content(to_json_text(body), "application/json");
+}
+
+void set_error(Response& res, int status, const std::string& code, const std::string& message) {
+  set_json(res, status, error_body(code, message));
+}
+
+std::pair<const char*, const char*> default_error(int status) {
+  switch (status) {
+    case 400:
+      return {"BAD_REQUEST", "malformed request"};
+    case 401:
+      return {"UNAUTHORIZED", "missing or wrong bearer token"};
+    case 403:
+      return {"FORBIDDEN", "forbidden"};
+    case 404:
+      return {"NOT_FOUND", "no such resource"};
+    case 405:
+      return {"METHOD_NOT_ALLOWED", "method not allowed"};
+    case 408:
+      return {"REQUEST_TIMEOUT", "request not received in time"};
+    case 411:
+      return {"LENGTH_REQUIRED", "a request body needs Content-Length"};
+    case 413:
+      return {"PAYLOAD_TOO_LARGE", "request body too large"};
+    case 414:
+      return {"URI_TOO_LONG", "request line too long"};
+    case 415:
+      return {"UNSUPPORTED_MEDIA_TYPE", "unsupported request body encoding"};
+    case 416:
+      return {"RANGE_NOT_SATISFIABLE", "range not satisfiable"};
+    case 431:
+      return {"HEADERS_TOO_LARGE", "request headers too large"};
+    case 503:
+      return {"BUSY", "server busy, retry"};
+    default:
+      return {status >= 500 ? "INTERNAL" : "ERROR", "request failed"};
+  }
+}
+
+// What to do with a request's body, decided from its headers alone (before any body byte is read).
+struct BodyCheck {
+  int status = 0;  // 0 = acceptable
+  std::string code;
+  std::string message;
+  std::size_t length = 0;  // bytes to read
+};
+
+BodyCheck check_body(const Request& req, std::size_t max_body_bytes) {
+  BodyCheck check;
+  if (req.has_header("Transfer-Encoding")) {
+    // Chunked bodies bypass httplib 0.11.4's size limit; a Content-Length is required instead.
+    return {411, "LENGTH_REQUIRED", "chunked request bodies are not accepted; send Content-Length",
+            0};
+  }
+  const std::string encoding = req.get_header_value("Content-Encoding");
+  if (!encoding.empty() && encoding != "identity") {
+    return {415, "UNSUPPORTED_MEDIA_TYPE", "compressed request bodies are not accepted", 0};
+  }
+  if (!req.has_header("Content-Length")) return check;  // no body (RFC 9112 §6.3)
+  if (req.get_header_value_count("Content-Length") != 1) {
+    return {400, "BAD_REQUEST", "more than one Content-Length", 0};
+  }
+  const std::string text = req.get_header_value("Content-Length");
+  std::size_t length = 0;
+  if (text.empty() || text.size() > 19 ||
+      !std::all_of(text.begin(), text.end(), [](char c) { return c >= '0' && c <= '9'; })) {
+    return {400, "BAD_REQUEST", "invalid Content-Length", 0};
+  }
+  for (char c : text) length = length * 10 + static_cast<std::size_t>(c - '0');
+  if (length > max_body_bytes) {
+    return {413, "PAYLOAD_TOO_LARGE",
+            "request body of " + text + " bytes exceeds the limit of " +
+                std::to_string(max_body_bytes) + " bytes",
+            0};
+  }
+  if (length > 0 && req.method != "POST") {
+    return {400, "BAD_REQUEST", req.method + " requests take no body", 0};
+  }
+  check.length = length;
+  return check;
+}
+
+// Nesting depth of a JSON text, strings skipped (nlohmann's values are freed recursively).
+std::size_t json_depth(std::string_view text) {
+  std::size_t depth = 0;
+  std::size_t deepest = 0;
+  bool in_string = false;
+  bool escaped = false;
+  for (char c : text) {
+    if (in_string) {
+      if (escaped) {
+        escaped = false;
+      } else if (c == '\\') {
+        escaped = true;
+      } else if (c == '"') {
+        in_string = false;
+      }
+    } else if (c == '"') {
+      in_string = true;
+    } else if (c == '[' || c == '{') {
+      deepest = std::max(deepest, ++depth);
+    } else if ((c == ']' || c == '}') && depth > 0) {
+      --depth;
+    }
+  }
+  return deepest;
+}
+
+enum class RouteId {
+  none,
+  start,
+  stop,
+  fit,
+  result,
+  status,
+  samples,
+  sessions,
+  session,
+  session_result,
+  health,
+  metrics,
+  events,
+  page,
+  asset,
+};
+
+struct Route {
+  RouteId id = RouteId::none;
+  std::string argument;  // session id or asset name
+};
+
+bool valid_session_id(std::string_view id) {
+  return !id.empty() && id.size() <= 128 && std::all_of(id.begin(), id.end(), [](char c) {
+    const auto u = static_cast<unsigned char>(c);
+    return std::isalnum(u) != 0 || c == '-' || c == '_' || c == '.' || c == ':';
+  });
+}
+
+Route resolve(const std::string& path) {
+  static const std::array<std::pair<std::string_view, RouteId>, 12> exact = {{
+      {"/start", RouteId::start},
+      {"/stop", RouteId::stop},
+      {"/fit", RouteId::fit},
+      {"/result", RouteId::result},
+      {"/status", RouteId::status},
+      {"/samples", RouteId::samples},
+      {"/sessions", RouteId::sessions},
+      {"/health", RouteId::health},
+      {"/metrics", RouteId::metrics},
+      {"/events", RouteId::events},
+      {"/", RouteId::page},
+      {"/index.html", RouteId::page},
+  }};
+  for (const auto& [name, id] : exact) {
+    if (path == name) return {id, {}};
+  }
+  constexpr std::string_view sessions = "/sessions/";
+  constexpr std::string_view result = "/result";
+  if (path.starts_with(sessions)) {
+    std::string_view rest = std::string_view(path).substr(sessions.size());
+    RouteId id = RouteId::session;
+    if (rest.ends_with(result)) {
+      rest.remove_suffix(result.size());
+      id = RouteId::session_result;
+    }
+    if (!valid_session_id(rest)) return {};
+    return {id, std::string(rest)};
+  }
+  constexpr std::string_view assets = "/static/";
+  if (path.starts_with(assets)) {
+    const std::string name = path.substr(assets.size());
+    if (name.empty() || name.find('/') != std::string::npos) return {};
+    return {RouteId::asset, name};
+  }
+  return {};
+}
+
+bool is_post_route(RouteId id) {
+  return id == RouteId::start || id == RouteId::stop || id == RouteId::fit;
+}
+
+const detail::StaticAsset* find_asset(std::string_view name) {
+  for (const auto& asset : detail::static_assets()) {
+    if (name == asset.name) return &asset;
+  }
+  return nullptr;
+}
+
+// Host part of a Host header or of an Origin's authority: "[::1]:8750" -> "::1".
+std::string host_of(std::string_view authority) {
+  if (authority.starts_with("[")) {
+    const auto end = authority.find(']');
+    return std::string(authority.substr(1, end == std::string_view::npos ? end : end - 1));
+  }
+  return std::string(authority.substr(0, authority.find(':')));
+}
+
+bool equal_ignoring_case(std::string_view a, std::string_view b) {
+  return a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin(), [](char x, char y) {
+           return std::tolower(static_cast<unsigned char>(x)) ==
+                  std::tolower(static_cast<unsigned char>(y));
+         });
+}
+
+}  // namespace
+
+struct HttpServer::Impl {
+  Impl(Service& s, ServerOptions o)
+      : service(s), options(std::move(o)), server(limits_from(options)) {
+    const std::size_t workers = options.worker_threads;
+    max_streams = options.max_event_streams != 0
+                      ? std::min(options.max_event_streams, workers > 0 ? workers - 1 : 0)
+                      : workers / 2;
+    configure();
+  }
+
+  static detail::ConnectionLimits limits_from(const ServerOptions& o) {
+    detail::ConnectionLimits limits;
+    limits.worker_threads = o.worker_threads;
+    limits.max_connections = o.max_connections;
+    limits.max_queued = std::max<std::size_t>(o.max_connections, 1);
+    limits.max_header_bytes = o.max_header_bytes;
+    limits.max_header_lines = o.max_header_lines;
+    limits.keep_alive_max_requests = std::max<std::size_t>(o.keep_alive_max_requests, 1);
+    limits.header_timeout = o.read_timeout;
+    limits.read_timeout = o.read_timeout;
+    limits.write_timeout = o.write_timeout;
+    limits.keep_alive_timeout = o.keep_alive_timeout;
+    return limits;
+  }
+
+  void configure();
+  HandlerResponse route(const Request& req, Response& res);
+  void serve_api(RouteId id, const Route& route, const Request& req, Response& res,
+                 const nlohmann::json& body);
+  void serve_asset(const std::string& name, Response& res);
+  void serve_events(Response& res);
+  bool authorized(const Request& req, Response& res) const;
+  bool origin_allowed(const Request& req, Response& res) const;
+  void apply(const Reply& reply, Response& res) const;
+  std::string http_metrics() const;
+  void count(int status) {
+    if (status >= 100 && status < static_cast<int>(status_counts.size())) {
+      ++status_counts[static_cast<std::size_t>(status)];
+    }
+  }
+
+  Service& service;
+  ServerOptions options;
+  detail::ConnectionServer server;
+  std::size_t max_streams = 0;
+  std::atomic<std::size_t> active_streams{0};
+  std::array<std::atomic<std::uint64_t>, 600> status_counts{};
+  int port = -1;
+
+  std::mutex state_mutex;
+  std::condition_variable state_changed;  // serve() finished; event streams: stop
+  enum class State { created, serving, done } state = State::created;
+  bool stop_requested = false;
+};
+
+void HttpServer::Impl::configure() {
+  server.set_default_headers({{"X-Content-Type-Options", "nosniff"},
+                              {"Cache-Control", "no-store"},
+                              {"Referrer-Policy", "no-referrer"}});
+  server.set_payload_max_length(options.max_body_bytes);  // backstop: bodies are read by us
+  server.set_read_timeout(options.read_timeout);
+  server.set_write_timeout(options.write_timeout);
+  server.set_keep_alive_max_count(std::max<std::size_t>(options.keep_alive_max_requests, 1));
+  server.set_keep_alive_timeout(std::max<time_t>(
+      1, std::chrono::duration_cast<std::chrono::seconds>(options.keep_alive_timeout).count()));
+  // httplib's own pool is never started (ConnectionServer accepts), but keep it small if it were.
+  const std::size_t workers = options.worker_threads;
+  server.new_task_queue = [workers] { return new httplib::ThreadPool(workers); };
+
+  server.set_setup_request([this](Request& req) {
+    // A body we will not read must not be taken for the next request: close after the reply.
+    if (check_body(req, options.max_body_bytes).status != 0) {
+      if (auto* conn = detail::ConnectionServer::current_connection()) {
+        conn->close_after_reply = true;
+      }
+      req.headers.erase("Connection");
+      req.set_header("Connection", "close");
+    }
+    req.headers.erase("Range");  // no partial replies; /events must not be sliced
+    if (req.path == "/events") req.headers.erase("Accept-Encoding");  // no buffering compressor
+  });
+  server.set_expect_100_continue_handler([this](const Request& req, Response& res) {
+    const BodyCheck check = check_body(req, options.max_body_bytes);
+    if (check.status == 0) return 100;
+    set_error(res, check.status, check.code, check.message);
+    return check.status;
+  });
+  server.set_pre_routing_handler(
+      [this](const Request& req, Response& res) { return route(req, res); });
+  server.set_error_handler(httplib::Server::HandlerWithResponse([](const Request&, Response& res) {
+    if (res.body.empty() && !res.content_provider_) {
+      const auto [code, message] = default_error(res.status);
+      set_error(res, res.status, code, message);
+    }
+    return HandlerResponse::Handled;
+  }));
+  server.set_exception_handler([this](const Request& req, Response& res, std::exception_ptr ep) {
+    std::string what = "unknown exception";
+    try {
+      std::rethrow_exception(ep);
+    } catch (const std::exception& e) {
+      what = e.what();
+    } catch (...) {
+    }
+    // The text stays in the log: it may name files or internals (httplib 0.11.4 would put it
+    // in an EXCEPTION_WHAT response header).
+    std::fprintf(stderr, "<3>magcal-web: %s %s failed: %s\n", req.method.c_str(), req.path.c_str(),
+                 what.c_str());
+    res = Response();
+    res.headers = {{"X-Content-Type-Options", "nosniff"}, {"Cache-Control", "no-store"}};
+    set_error(res, 500, "INTERNAL", "internal error");
+  });
+  server.set_logger([this](const Request& req, const Response& res) {
+    count(res.status);
+    if (options.access_log) {
+      std::fprintf(stderr, "<7>magcal-web: %s %s %s %d\n", req.remote_addr.c_str(),
+                   req.method.c_str(), req.path.c_str(), res.status);
+    }
+  });
+  server.set_direct_reply_observer([this](int status) { count(status); });
+}
+
+bool HttpServer::Impl::authorized(const Request& req, Response& res) const {
+  if (!options.token) return true;
+  const std::string header = req.get_header_value("Authorization");
+  if (header.empty()) {
+    set_error(res, 401, "UNAUTHORIZED", "this server needs Authorization: Bearer <token>");
+    res.set_header("WWW-Authenticate", "Bearer realm=\"magcal\"");
+    return false;
+  }
+  if (!bearer_token_matches(header, *options.token)) {
+    set_error(res, 401, "UNAUTHORIZED", "wrong bearer token");
+    res.set_header("WWW-Authenticate", "Bearer realm=\"magcal\", error=\"invalid_token\"");
+    return false;
+  }
+  return true;
+}
+
+// A browser page from elsewhere must not drive the daemon (CSRF), and without a token a foreign
+// Host name means DNS rebinding: such requests get 403.
+bool HttpServer::Impl::origin_allowed(const Request& req, Response& res) const {
+  const std::string host = req.get_header_value("Host");
+  if (!options.token && !host.empty() && !is_loopback_host(host_of(host))) {
+    set_error(res, 403, "FORBIDDEN", "Host '" + host_of(host) + "' is not this server's");
+    return false;
+  }
+  const std::string origin = req.get_header_value("Origin");
+  if (origin.empty()) return true;
+  const auto scheme_end = origin.find("://");
+  const std::string authority =
+      scheme_end == std::string::npos ? std::string() : origin.substr(scheme_end + 3);
+  if (authority.empty() || !equal_ignoring_case(authority, host)) {
+    set_error(res, 403, "FORBIDDEN", "cross-origin requests are refused");
+    return false;
+  }
+  return true;
+}
+
+void HttpServer::Impl::apply(const Reply& reply, Response& res) const {
+  const int status = reply.status >= 100 && reply.status <= 599 ? reply.status : 500;
+  res.status = status;
+  if (reply.text) {
+    res.set_content(*reply.text, reply.content_type.empty() ? "text/plain" : reply.content_type);
+  } else {
+    res.set_content(to_json_text(reply.body), "application/json");
+  }
+}
+
+HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
+  const Route found = resolve(req.path);
+  const BodyCheck body_check = check_body(req, options.max_body_bytes);
+  if (body_check.status != 0) {
+    set_error(res, body_check.status, body_check.code, body_check.message);
+    return HandlerResponse::Handled;
+  }
+  const bool is_public =
+      found.id == RouteId::health || found.id == RouteId::page || found.id == RouteId::asset;
+  if (!is_public && !(origin_allowed(req, res) && authorized(req, res))) {
+    return HandlerResponse::Handled;
+  }
+  if (found.id == RouteId::none) {
+    set_error(res, 404, "NOT_FOUND", "no such path: " + req.path);
+    return HandlerResponse::Handled;
+  }
+  const char* allowed = is_post_route(found.id) ? "POST" : "GET";
+  if (req.method != allowed) {
+    set_error(res, 405, "METHOD_NOT_ALLOWED",
+              req.method + " is not allowed on " + req.path + "; use " + allowed);
+    res.set_header("Allow", allowed);
+    return HandlerResponse::Handled;
+  }
+
+  nlohmann::json body;  // null when empty
+  if (body_check.length > 0) {
+    auto* conn = detail::ConnectionServer::current_connection();
+    std::string text;
+    if (conn == nullptr || !conn->stream.read_body(body_check.length, text)) {
+      if (conn != nullptr) conn->close_after_reply = true;
+      set_error(res, 408, "REQUEST_TIMEOUT", "request body not received in time");
+      return HandlerResponse::Handled;
+    }
+    if (json_depth(text) > kMaxJsonDepth) {
+      set_error(res, 400, "BAD_JSON", "request body nests too deeply");
+      return HandlerResponse::Handled;
+    }
+    body = nlohmann::json::parse(text, nullptr, false);
+    if (body.is_discarded()) {
+      set_error(res, 400, "BAD_JSON", "request body is not valid JSON");
+      return HandlerResponse::Handled;
+    }
+    if (!body.is_object()) {
+      set_error(res, 400, "BAD_BODY", "request body must be a JSON object");
+      return HandlerResponse::Handled;
+    }
+  }
+  serve_api(found.id, found, req, res, body);
+  return HandlerResponse::Handled;
+}
+
+void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& req, Response& res,
+                                 const nlohmann::json& body) {
+  std::optional<std::string> format;
+  if (req.has_param("format")) format = req.get_param_value("format");
+  switch (id) {
+    case RouteId::start:
+      apply(service.start_session(body), res);
+      return;
+    case RouteId::stop:
+      apply(service.stop_session(), res);
+      return;
+    case RouteId::fit:
+      apply(service.fit(body), res);
+      return;
+    case RouteId::result:
+      apply(service.result(format), res);
+      return;
+    case RouteId::status:
+      set_json(res, 200, service.status());
+      return;
+    case RouteId::samples:
+      apply(service.samples(), res);
+      return;
+    case RouteId::sessions:
+      apply(service.sessions(), res);
+      return;
+    case RouteId::session:
+      apply(service.session(route.argument), res);
+      return;
+    case RouteId::session_result:
+      apply(service.session_result(route.argument, format), res);
+      return;
+    case RouteId::health:
+      set_json(res, 200, {{"ok", true}});
+      return;
+    case RouteId::metrics:
+      res.status = 200;
+      res.set_content(service.metrics() + http_metrics(), "text/plain; version=0.0.4");
+      return;
+    case RouteId::events:
+      serve_events(res);
+      return;
+    case RouteId::page:
+      serve_asset("index.html", res);
+      return;
+    case RouteId::asset:
+      serve_asset(route.argument, res);
+      return;
+    case RouteId::none:
+      break;
+  }
+  set_error(res, 404, "NOT_FOUND", "no such path: " + req.path);
+}
+
+void HttpServer::Impl::serve_asset(const std::string& name, Response& res) {
+  const detail::StaticAsset* asset = find_asset(name);
+  if (asset == nullptr) {
+    set_error(res, 404, "NOT_FOUND", "no such page file: " + name);
+    return;
+  }
+  res.status = 200;
+  res.set_content(reinterpret_cast<const char*>(asset->data), asset->size, asset->content_type);
+  res.set_header("Content-Security-Policy", kPagePolicy);
+  res.set_header("X-Frame-Options", "DENY");
+}
+
+void HttpServer::Impl::serve_events(Response& res) {
+  // Each stream holds a worker for its life: keep some workers for /status and the rest.
+  std::size_t streams = active_streams.load();
+  do {
+    if (streams >= max_streams) {
+      set_error(res, 503, "TOO_MANY_STREAMS",
+                "at most " + std::to_string(max_streams) + " /events streams at a time");
+      res.set_header("Retry-After", "2");
+      return;
+    }
+  } while (!active_streams.compare_exchange_weak(streams, streams + 1));
+
+  res.status = 200;
+  res.set_header("X-Accel-Buffering", "no");
+  const auto interval = std::max(options.events_interval, std::chrono::milliseconds(10));
+  res.set_chunked_content_provider(
+      "text/event-stream",
+      [this, interval](std::size_t, httplib::DataSink& sink) {
+        if (server.stopping()) {
+          sink.done();
+          return true;
+        }
+        std::string event;
+        try {
+          event = "event: status\ndata: " + to_json_text(service.status()) + "\n\n";
+        } catch (const std::exception& e) {
+          std::fprintf(stderr, "<3>magcal-web: /events status failed: %s\n", e.what());
+          return false;  // ends the stream
+        }
+        if (!sink.write(event.data(), event.size())) return false;  // the client went away
+        std::unique_lock lock(state_mutex);
+        state_changed.wait_for(lock, interval, [this] { return server.stopping(); });
+        if (server.stopping()) sink.done();
+        return true;
+      },
+      [this](bool) { --active_streams; });
+}
+
+std::string HttpServer::Impl::http_metrics() const {
+  std::string out;
+  out += "# HELP magcal_http_requests_total HTTP replies sent, by status code.\n";
+  out += "# TYPE magcal_http_requests_total counter\n";
+  for (std::size_t code = 100; code < status_counts.size(); ++code) {
+    const std::uint64_t n = status_counts[code].load();
+    if (n != 0) {
+      out += "magcal_http_requests_total{code=\"" + std::to_string(code) + "\"} " +
+             std::to_string(n) + "\n";
+    }
+  }
+  const auto& c = const_cast<detail::ConnectionServer&>(server).counters();
+  out += "# HELP magcal_http_connections_open Open HTTP connections.\n";
+  out += "# TYPE magcal_http_connections_open gauge\n";
+  out += "magcal_http_connections_open " + std::to_string(c.open.load()) + "\n";
+  out += "# HELP magcal_http_connections_accepted_total HTTP connections accepted.\n";
+  out += "# TYPE magcal_http_connections_accepted_total counter\n";
+  out += "magcal_http_connections_accepted_total " + std::to_string(c.accepted.load()) + "\n";
+  out += "# HELP magcal_http_connections_refused_total Connections refused, by reason.\n";
+  out += "# TYPE magcal_http_connections_refused_total counter\n";
+  out += "magcal_http_connections_refused_total{reason=\"too_many\"} " +
+         std::to_string(c.refused_too_many.load()) + "\n";
+  out += "magcal_http_connections_refused_total{reason=\"busy\"} " +
+         std::to_string(c.refused_busy.load()) + "\n";
+  out += "# HELP magcal_http_header_rejects_total Requests refused while reading headers.\n";
+  out += "# TYPE magcal_http_header_rejects_total counter\n";
+  out += "magcal_http_header_rejects_total{reason=\"too_large\"} " +
+         std::to_string(c.header_too_large.load()) + "\n";
+  out += "magcal_http_header_rejects_total{reason=\"timeout\"} " +
+         std::to_string(c.header_timeout.load()) + "\n";
+  out += "# HELP magcal_http_idle_closed_total Keep-alive connections closed when idle.\n";
+  out += "# TYPE magcal_http_idle_closed_total counter\n";
+  out += "magcal_http_idle_closed_total " + std::to_string(c.idle_closed.load()) + "\n";
+  out += "# HELP magcal_http_event_streams Open /events streams.\n";
+  out += "# TYPE magcal_http_event_streams gauge\n";
+  out += "magcal_http_event_streams " + std::to_string(active_streams.load()) + "\n";
+  return out;
+}
+
+// ---------------------------------------------------------------- HttpServer
+
+namespace {
+ServerOptions checked(ServerOptions options) {
+  if (options.token && options.token->empty()) {
+    throw std::invalid_argument("the bearer token is empty; give a non-empty token or none");
+  }
+  if (!options.token && !is_loopback_host(options.host)) {
+    throw std::invalid_argument("refusing to listen on '" + options.host +
+                                "' without a token: a listener beyond loopback needs a bearer "
+                                "token (--token-file)");
+  }
+  if (options.port < 0 || options.port > 65535) {
+    throw std::invalid_argument("port " + std::to_string(options.port) + " is out of range");
+  }
+  if (options.worker_threads == 0) throw std::invalid_argument("worker_threads must be >= 1");
+  if (options.max_connections == 0) throw std::invalid_argument("max_connections must be >= 1");
+  if (options.read_timeout.count() <= 0 || options.write_timeout.count() <= 0) {
+    throw std::invalid_argument("read and write timeouts must be positive");
+  }
+  return options;
+}
+}  // namespace
+
+HttpServer::HttpServer(Service& service, ServerOptions options)
+    : impl_(std::make_unique<Impl>(service, checked(std::move(options)))) {}
+
+HttpServer::~HttpServer() {
+  stop();
+}
+
+int HttpServer::bind() {
+  impl_->port = impl_->server.bind_listener(impl_->options.host, impl_->options.port);
+  return impl_->port;
+}
+
+int HttpServer::port() const {
+  return impl_->port;
+}
+
+void HttpServer::serve() {
+  {
+    std::lock_guard lock(impl_->state_mutex);
+    if (impl_->stop_requested) return;
+    if (impl_->state != Impl::State::created) throw std::logic_error("serve() called twice");
+    if (impl_->port < 0) throw std::logic_error("serve() before bind()");
+    impl_->state = Impl::State::serving;
+  }
+  try {
+    impl_->server.run();
+  } catch (...) {
+    std::lock_guard lock(impl_->state_mutex);
+    impl_->state = Impl::State::done;
+    impl_->state_changed.notify_all();
+    throw;
+  }
+  std::lock_guard lock(impl_->state_mutex);
+  impl_->state = Impl::State::done;
+  impl_->state_changed.notify_all();
+}
+
+void HttpServer::stop() {
+  {
+    std::lock_guard lock(impl_->state_mutex);
+    impl_->stop_requested = true;
+  }
+  impl_->server.request_stop();
+  {
+    // Taken after the stop flag is set, so no stream is between its check and its wait.
+    std::lock_guard lock(impl_->state_mutex);
+  }
+  impl_->state_changed.notify_all();                         // wakes /events streams
+  if (detail::ConnectionServer::on_worker_thread()) return;  // serve() joins this very thread
+  std::unique_lock lock(impl_->state_mutex);
+  impl_->state_changed.wait(lock, [this] { return impl_->state != Impl::State::serving; });
+}
+
+}  // namespace magcal::web
