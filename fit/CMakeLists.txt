@@ -1,1 +1,8 @@
-# placeholder: filled in by the owner of fit/
+# Calibration engine: Eigen only, no I/O (see fit/README.md for the method).
+add_library(magcal_fit STATIC
+  src/ellipsoid_als.cpp
+  src/fit_calibration.cpp
+  src/sphere_coverage.cpp)
+target_include_directories(magcal_fit PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
+                                      PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(magcal_fit PUBLIC Eigen3::Eigen PRIVATE magcal_warnings)

@@ -52,10 +52,10 @@ struct SphereFit {
 // Share of the sphere of directions that holds samples. Directions are taken of the calibrated
 // samples (or of m - center), the sphere is split into kCoverageRegions equal-area regions.
 struct Coverage {
-  double fraction = 0;            // regions_hit / regions_total
+  double fraction = 0;  // regions_hit / regions_total
   int regions_total = 0;
   int regions_hit = 0;
-  std::vector<bool> hit;          // per region, index as region_of_direction()
+  std::vector<bool> hit;  // per region, index as region_of_direction()
 };
 
 struct Issue {
@@ -70,11 +70,17 @@ struct FitResult {
   Eigen::Vector3d b = Eigen::Vector3d::Zero();  // hard-iron offset, input units
   Eigen::Matrix3d K_stddev = Eigen::Matrix3d::Zero();
   Eigen::Vector3d b_stddev = Eigen::Vector3d::Zero();
-  double field_radius = 0;  // fitted field magnitude in input units (geometric mean radius)
-  double target_field = 1;  // |K (m - b)| is fitted to this (1 or options.field)
-  SphereFit verification;   // sphere fit of the calibrated inliers
-  SphereFit uncalibrated;   // sphere fit of the raw inliers
-  double noise_sigma = 0;   // estimated sensor noise, input units
+  double field_radius = 0;         // fitted field magnitude in input units (geometric mean radius)
+  double field_radius_stddev = 0;  // jackknife standard deviation of field_radius, input units
+  double target_field = 1;         // |K (m - b)| is fitted to this (1 or options.field)
+  SphereFit verification;          // sphere fit of the calibrated inliers
+  SphereFit uncalibrated;          // sphere fit of the raw inliers
+  double noise_sigma = 0;          // estimated sensor noise, input units
+  // Largest jackknife standard deviation relative to its scale: K entries against the largest
+  // singular value of K, b against field_radius. The verdict's WEAK_DETERMINATION uses it.
+  double relative_stddev = 0;
+  double condition_number = 1;  // largest / smallest singular value of K (ellipsoid axis ratio)
+  int jackknife_groups = 0;     // delete-a-group jackknife replicates behind the stddevs
   Coverage coverage;
   std::size_t samples_total = 0;
   std::size_t samples_used = 0;
@@ -97,8 +103,12 @@ struct FitOutcome {
 };
 
 // Fits a calibration to raw samples (input units). Never throws for bad data: a refusal says why.
-// Never returns NaN or Inf in a result.
+// Never returns NaN or Inf in a result. Refusal codes: TOO_FEW_SAMPLES, NON_FINITE_INPUT,
+// DEGENERATE_GEOMETRY, NOT_AN_ELLIPSOID, NUMERICAL_FAILURE. Samples needed: min_samples(model).
 FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const FitOptions& options);
+
+// Fewest samples fit_calibration accepts for a model (automatic: the offset model's minimum).
+std::size_t min_samples(Model model);
 
 // Least-squares sphere fit; returns nullopt for fewer than 4 samples or degenerate geometry.
 std::optional<SphereFit> fit_sphere(const std::vector<Eigen::Vector3d>& samples);
@@ -110,7 +120,8 @@ std::optional<SphereFit> fit_sphere(const std::vector<Eigen::Vector3d>& samples)
 constexpr int kCoverageBands = 10;
 constexpr int kCoverageSectors = 10;
 constexpr int kCoverageRegions = kCoverageBands * kCoverageSectors;
-int region_of_direction(const Eigen::Vector3d& direction);  // direction need not be unit length
+// Direction need not be unit length; returns -1 for a zero or non-finite direction.
+int region_of_direction(const Eigen::Vector3d& direction);
 
 // Coverage of samples seen from `center`, after applying K (pass Identity when not known).
 Coverage compute_coverage(const std::vector<Eigen::Vector3d>& samples,

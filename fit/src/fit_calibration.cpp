@@ -1,0 +1,693 @@
+// fit_calibration: robust ALS ellipsoid fit, jackknife standard deviations, verdict.
+// The method and every threshold are described in fit/README.md.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <string>
+#include <utility>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+
+#include "ellipsoid_als.hpp"
+#include "magcal/fit/fit.hpp"
+
+namespace magcal::fit {
+namespace {
+
+using detail::MomentSums;
+
+// Fewest samples per model: about 2.5x the parameter count (offset 4, diagonal 6, full 9), so
+// that the noise variance and the jackknife replicates (each drops 1/32 of the samples) are
+// still over-determined.
+constexpr std::size_t kMinSamplesOffset = 10;
+constexpr std::size_t kMinSamplesDiagonal = 16;
+constexpr std::size_t kMinSamplesFull = 24;
+
+// Samples whose spread across their thinnest direction is below this share of the widest spread
+// lie on a plane (or a line). Even 12-bit quantisation (1 count in ~1000) makes real 3-D data
+// thicker than this, so only truly flat data is refused; thin but real data goes on to a `poor`
+// verdict instead.
+constexpr double kDegenerateSpreadRatio = 1e-3;
+
+// Outlier rejection: a sample is an outlier when its approximate geometric distance from the
+// ellipsoid exceeds kOutlierThreshold robust standard deviations (1.4826 * median |d|, the MAD
+// scale of a normal distribution). 5 sigma keeps 99.99994 % of Gaussian noise.
+constexpr double kOutlierThreshold = 5.0;
+constexpr double kMadToSigma = 1.4826;
+// The first robust pass keeps this share of samples closest to the all-samples fit, so that a
+// few percent of gross outliers cannot drag the starting point.
+constexpr double kFirstPassKeep = 0.75;
+constexpr int kMaxOutlierIterations = 10;
+
+// Delete-a-group jackknife replicates (fewer when there are fewer samples: delete-one).
+constexpr std::size_t kJackknifeGroups = 32;
+
+// Verdict thresholds (fit/README.md, "Verdict").
+constexpr double kCoverageMarginal = 0.50;  // share of the 100 equal-area regions
+constexpr double kCoveragePoor = 0.25;
+constexpr double kResidualMarginal = 0.05;  // verification radius_std / target radius
+constexpr double kResidualPoor = 0.10;
+constexpr double kDeterminationMarginal = 0.01;  // relative_stddev
+constexpr double kDeterminationPoor = 0.05;
+constexpr double kPlanarityPoor = 0.10;     // thinnest / widest spread of calibrated samples
+constexpr double kOutliersMarginal = 0.10;  // outlier share
+constexpr double kOutliersPoor = 0.25;
+constexpr double kConditionMarginal = 3.0;  // ellipsoid axis ratio
+
+// Earth's field at the surface: the World Magnetic Model 2020 total intensity ranges from about
+// 22 uT (South Atlantic Anomaly) to 67 uT (near the magnetic poles).
+constexpr double kEarthFieldMinMicrotesla = 22.0;
+constexpr double kEarthFieldMaxMicrotesla = 67.0;
+
+// A number with `decimals` digits after the point, for messages.
+std::string fixed(double value, int decimals) {
+  char buffer[64];
+  std::snprintf(buffer, sizeof buffer, "%.*f", decimals, value);
+  return buffer;
+}
+
+// x = (m - center) / scale: the moments of O(1) coordinates stay well conditioned.
+struct Scaling {
+  Eigen::Vector3d center = Eigen::Vector3d::Zero();
+  double scale = 1;
+};
+
+// An ellipsoid (m - b)^T A (m - b) = 1 in input units.
+struct InputEllipsoid {
+  Eigen::Matrix3d A = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero();
+  double noise_sigma = 0;     // input units
+  double noise_variance = 0;  // scaled units (root-search hint for related data)
+};
+
+struct Solved {
+  std::optional<InputEllipsoid> ellipsoid;
+  FitRefusal refusal;
+};
+
+Solved solve_moments(const MomentSums& moments, Model model, const Scaling& scaling,
+                     std::optional<double> noise_hint) {
+  Solved out;
+  const detail::AlsOutcome als = detail::solve_als(moments, model, noise_hint);
+  if (!als.solution) {
+    out.refusal = {"NUMERICAL_FAILURE",
+                   als.failure == detail::AlsFailure::no_noise_root
+                       ? "the noise-corrected scatter matrix never became singular: no noise "
+                         "level explains these samples as an ellipsoid"
+                       : "the eigenvalue solver failed on the scatter matrix"};
+    return out;
+  }
+  const auto ellipsoid = detail::quadric_to_ellipsoid(*als.solution);
+  if (!ellipsoid) {
+    out.refusal = {"NOT_AN_ELLIPSOID",
+                   "the best-fitting quadric is not an ellipsoid (the samples do not surround a "
+                   "centre, or they are too noisy or too few in some direction)"};
+    return out;
+  }
+  InputEllipsoid e;
+  e.A = ellipsoid->A / (scaling.scale * scaling.scale);
+  e.b = scaling.center + scaling.scale * ellipsoid->center;
+  e.noise_variance = als.solution->noise_variance;
+  e.noise_sigma = scaling.scale * std::sqrt(std::max(0.0, als.solution->noise_variance));
+  if (!e.A.allFinite() || !e.b.allFinite() || !std::isfinite(e.noise_sigma)) {
+    out.refusal = {"NUMERICAL_FAILURE", "the fitted ellipsoid is not finite"};
+    return out;
+  }
+  out.ellipsoid = e;
+  return out;
+}
+
+// Geometric mean semi-axis of (m - b)^T A (m - b) = 1.
+double mean_radius(const Eigen::Matrix3d& A) {
+  return std::pow(A.determinant(), -1.0 / 6.0);
+}
+
+// K with K^T K = A * target^2, in the requested form; nullopt if A is not positive definite.
+std::optional<Eigen::Matrix3d> k_from_a(const Eigen::Matrix3d& A, Form form, double target) {
+  if (form == Form::upper) {
+    Eigen::LLT<Eigen::Matrix3d> llt(A);
+    if (llt.info() != Eigen::Success) return std::nullopt;
+    Eigen::Matrix3d K = llt.matrixU();
+    return K * target;
+  }
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver(A);
+  if (solver.info() != Eigen::Success || !(solver.eigenvalues()(0) > 0)) return std::nullopt;
+  const Eigen::Matrix3d V = solver.eigenvectors();
+  const Eigen::Matrix3d K =
+      V * solver.eigenvalues().cwiseSqrt().asDiagonal() * V.transpose() * target;
+  return K;
+}
+
+// Approximate geometric distance (input units) of each sample from the ellipsoid:
+// (g - 1) / |grad g| with g(m) = |L (m - b)|, L^T L = A. Isotropic sensor noise of sigma gives
+// distances of standard deviation sigma in every direction, however strong the soft iron.
+std::vector<double> geometric_residuals(const std::vector<Eigen::Vector3d>& samples,
+                                        const InputEllipsoid& e) {
+  const Eigen::Matrix3d L =
+      k_from_a(e.A, Form::symmetric, 1.0).value_or(Eigen::Matrix3d::Identity());
+  const double radius = mean_radius(e.A);
+  std::vector<double> residuals(samples.size());
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    const Eigen::Vector3d u = L * (samples[i] - e.b);
+    const double g = u.norm();
+    const double gradient = (L.transpose() * u).norm() / g;
+    residuals[i] = (g > 1e-12 && gradient > 0) ? (g - 1) / gradient : -radius;
+  }
+  return residuals;
+}
+
+double median_of(std::vector<double> values) {
+  if (values.empty()) return 0;
+  const auto middle = values.begin() + static_cast<std::ptrdiff_t>(values.size() / 2);
+  std::nth_element(values.begin(), middle, values.end());
+  return *middle;
+}
+
+std::uint64_t splitmix64(std::uint64_t x) {
+  x += 0x9E3779B97F4A7C15ULL;
+  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  x = (x ^ (x >> 27)) * 0x94D049BB133111EBULL;
+  return x ^ (x >> 31);
+}
+
+// The jackknife group of each sample: a seeded hash of its index, so groups are random but
+// reproducible.
+std::vector<std::uint32_t> group_of_samples(std::size_t count, std::size_t groups,
+                                            std::uint64_t seed) {
+  std::vector<std::uint32_t> group(count, 0);
+  if (groups <= 1) return group;
+  for (std::size_t i = 0; i < count; ++i) {
+    group[i] = static_cast<std::uint32_t>(splitmix64(seed ^ (i * 0xD1B54A32D192ED03ULL)) % groups);
+  }
+  return group;
+}
+
+MomentSums total_of(const std::vector<MomentSums>& groups) {
+  MomentSums total;
+  for (const auto& g : groups) total += g;
+  return total;
+}
+
+Scaling initial_scaling(const std::vector<Eigen::Vector3d>& samples) {
+  Scaling s;
+  for (const auto& m : samples) s.center += m;
+  s.center /= static_cast<double>(samples.size());
+  double sum = 0;
+  for (const auto& m : samples) sum += (m - s.center).squaredNorm();
+  s.scale = std::sqrt(sum / static_cast<double>(samples.size()));
+  return s;
+}
+
+std::size_t count_true(const std::vector<bool>& mask) {
+  return static_cast<std::size_t>(std::count(mask.begin(), mask.end(), true));
+}
+
+// Per-group moment sums of the selected samples in fixed scaled coordinates. Changing the
+// selection adds or removes single samples, so an outlier iteration costs O(changed samples).
+class GroupedMoments {
+ public:
+  GroupedMoments(const std::vector<Eigen::Vector3d>& samples, const Scaling& scaling,
+                 std::size_t groups, std::uint64_t seed)
+      : samples_(samples),
+        scaling_(scaling),
+        group_(group_of_samples(samples.size(), groups, seed)),
+        sums_(groups),
+        selected_(samples.size(), true) {
+    for (std::size_t i = 0; i < samples.size(); ++i) sums_[group_[i]].add(scaled(i));
+  }
+
+  void select(const std::vector<bool>& next) {
+    for (std::size_t i = 0; i < samples_.size(); ++i) {
+      if (next[i] != selected_[i]) sums_[group_[i]].add(scaled(i), next[i] ? 1.0 : -1.0);
+    }
+    selected_ = next;
+  }
+
+  const std::vector<bool>& selected() const { return selected_; }
+  const std::vector<MomentSums>& groups() const { return sums_; }
+  MomentSums total() const { return total_of(sums_); }
+  const Scaling& scaling() const { return scaling_; }
+
+ private:
+  Eigen::Vector3d scaled(std::size_t i) const {
+    return (samples_[i] - scaling_.center) / scaling_.scale;
+  }
+
+  const std::vector<Eigen::Vector3d>& samples_;
+  Scaling scaling_;
+  std::vector<std::uint32_t> group_;
+  std::vector<MomentSums> sums_;
+  std::vector<bool> selected_;
+};
+
+struct RobustFit {
+  InputEllipsoid ellipsoid;
+  std::vector<MomentSums> groups;  // moment sums of the inliers per jackknife group
+  std::vector<bool> inlier;
+  Scaling scaling;
+};
+
+struct RobustOutcome {
+  std::optional<RobustFit> fit;
+  FitRefusal refusal;
+};
+
+// Fit, then repeatedly: residuals of all samples, drop those beyond kOutlierThreshold robust
+// sigmas, refit on the rest, until the set is stable.
+RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model model,
+                         const FitOptions& options) {
+  RobustOutcome out;
+  const Scaling scaling = initial_scaling(samples);
+  GroupedMoments moments(samples, scaling, std::min(kJackknifeGroups, samples.size()),
+                         options.seed);
+  Solved first = solve_moments(moments.total(), model, scaling, std::nullopt);
+  const auto finish = [&](const InputEllipsoid& e) {
+    out.fit = RobustFit{e, moments.groups(), moments.selected(), scaling};
+    return out;
+  };
+  if (!options.reject_outliers) {
+    if (!first.ellipsoid) {
+      out.refusal = first.refusal;
+      return out;
+    }
+    return finish(*first.ellipsoid);
+  }
+  std::optional<InputEllipsoid> current = first.ellipsoid;
+  bool current_is_model = current.has_value();
+  if (!current && model != Model::offset) {
+    // Gross outliers can spoil the quadric; a sphere is a sturdier starting point.
+    current = solve_moments(moments.total(), Model::offset, scaling, std::nullopt).ellipsoid;
+  }
+  if (!current) {
+    out.refusal = first.refusal;
+    return out;
+  }
+  const std::size_t minimum = min_samples(model);
+  std::vector<double> magnitudes(samples.size());
+  std::vector<double> work(samples.size());
+  std::vector<bool> next(samples.size(), false);
+  // The fit that belongs to the selection held in `moments`.
+  std::optional<InputEllipsoid> fitted = current_is_model ? current : std::nullopt;
+  for (int iteration = 0; iteration < kMaxOutlierIterations; ++iteration) {
+    const std::vector<double> residuals = geometric_residuals(samples, *current);
+    for (std::size_t i = 0; i < residuals.size(); ++i) magnitudes[i] = std::abs(residuals[i]);
+    work = magnitudes;
+    if (iteration == 0) {
+      const auto keep = static_cast<std::size_t>(kFirstPassKeep * static_cast<double>(work.size()));
+      const auto cut =
+          work.begin() + static_cast<std::ptrdiff_t>(std::max<std::size_t>(keep, 1) - 1);
+      std::nth_element(work.begin(), cut, work.end());
+      for (std::size_t i = 0; i < samples.size(); ++i) next[i] = magnitudes[i] <= *cut;
+    } else {
+      // Scale floor: exact (noise-free) data must not lose samples to rounding.
+      const double floor = 1e-9 * mean_radius(current->A);
+      const double sigma = std::max(kMadToSigma * median_of(std::move(work)), floor);
+      work.resize(samples.size());
+      for (std::size_t i = 0; i < samples.size(); ++i) {
+        next[i] = magnitudes[i] <= kOutlierThreshold * sigma;
+      }
+    }
+    if (count_true(next) < minimum) break;
+    if (iteration > 0 && next == moments.selected() && fitted) break;
+    const std::vector<bool> previous = moments.selected();
+    moments.select(next);
+    Solved refit = solve_moments(moments.total(), model, scaling, std::nullopt);
+    if (!refit.ellipsoid) {
+      if (fitted) {
+        moments.select(previous);  // keep the last good selection and its fit
+        break;
+      }
+      out.refusal = refit.refusal;
+      return out;
+    }
+    current = refit.ellipsoid;
+    fitted = refit.ellipsoid;
+  }
+  if (!fitted) {
+    out.refusal = first.refusal;
+    return out;
+  }
+  return finish(*fitted);
+}
+
+struct Candidate {
+  FitResult result;
+  int replicate_failures = 0;
+};
+
+struct CandidateOutcome {
+  std::optional<Candidate> candidate;
+  FitRefusal refusal;
+};
+
+void raise_verdict(FitResult& result, Verdict severity, std::string code, std::string message) {
+  if (static_cast<int>(severity) > static_cast<int>(result.verdict)) result.verdict = severity;
+  result.issues.push_back({std::move(code), std::move(message)});
+}
+
+double largest_abs(const Eigen::MatrixXd& m) {
+  return m.cwiseAbs().maxCoeff();
+}
+
+bool result_is_finite(const FitResult& r) {
+  return r.K.allFinite() && r.b.allFinite() && r.K_stddev.allFinite() && r.b_stddev.allFinite() &&
+         std::isfinite(r.field_radius) && std::isfinite(r.field_radius_stddev) &&
+         std::isfinite(r.target_field) && r.verification.center.allFinite() &&
+         std::isfinite(r.verification.radius) && std::isfinite(r.verification.radius_std) &&
+         r.uncalibrated.center.allFinite() && std::isfinite(r.uncalibrated.radius) &&
+         std::isfinite(r.uncalibrated.radius_std) && std::isfinite(r.noise_sigma) &&
+         std::isfinite(r.relative_stddev) && std::isfinite(r.condition_number) &&
+         std::isfinite(r.coverage.fraction);
+}
+
+// Fits one model and fills everything but the automatic-model notes.
+CandidateOutcome fit_model(const std::vector<Eigen::Vector3d>& samples, Model model,
+                           const FitOptions& options) {
+  CandidateOutcome out;
+  RobustOutcome robust = robust_fit(samples, model, options);
+  if (!robust.fit) {
+    out.refusal = robust.refusal;
+    return out;
+  }
+  const std::vector<bool>& inlier = robust.fit->inlier;
+  const std::size_t used = count_true(inlier);
+  const double target = options.field.value_or(1.0);
+
+  // Final estimate and its jackknife replicates from the same grouped moment sums.
+  const Scaling& scaling = robust.fit->scaling;
+  const std::vector<MomentSums>& group_sums = robust.fit->groups;
+  const std::size_t groups = group_sums.size();
+  const MomentSums total = total_of(group_sums);
+  Solved main = solve_moments(total, model, scaling, std::nullopt);
+  if (!main.ellipsoid) {
+    out.refusal = main.refusal;
+    return out;
+  }
+  const InputEllipsoid& e = *main.ellipsoid;
+  const auto K = k_from_a(e.A, options.form, target);
+  if (!K) {
+    out.refusal = {"NUMERICAL_FAILURE", "the fitted ellipsoid matrix has no square root"};
+    return out;
+  }
+
+  Candidate candidate;
+  FitResult& r = candidate.result;
+  r.model = model;
+  r.form = options.form;
+  r.K = *K;
+  r.b = e.b;
+  r.field_radius = mean_radius(e.A);
+  r.target_field = target;
+  r.noise_sigma = e.noise_sigma;
+  r.samples_total = samples.size();
+  r.samples_used = used;
+  r.outliers = samples.size() - used;
+  r.inlier = inlier;
+
+  // Delete-a-group jackknife: var = (G-1)/G * sum (theta_g - mean)^2.
+  std::vector<Eigen::Matrix3d> replicate_K;
+  std::vector<Eigen::Vector3d> replicate_b;
+  std::vector<double> replicate_radius;
+  for (std::size_t g = 0; g < groups; ++g) {
+    MomentSums replicate = total;
+    replicate -= group_sums[g];
+    if (group_sums[g].count == 0) continue;  // an empty group repeats the full estimate
+    Solved rep = solve_moments(replicate, model, scaling, e.noise_variance);
+    std::optional<Eigen::Matrix3d> rep_K;
+    if (rep.ellipsoid) rep_K = k_from_a(rep.ellipsoid->A, options.form, target);
+    if (!rep_K) {
+      ++candidate.replicate_failures;
+      continue;
+    }
+    replicate_K.push_back(*rep_K);
+    replicate_b.push_back(rep.ellipsoid->b);
+    replicate_radius.push_back(mean_radius(rep.ellipsoid->A));
+  }
+  r.jackknife_groups = static_cast<int>(replicate_K.size());
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(r.K);
+  const double k_scale = svd.singularValues()(0);
+  r.condition_number = svd.singularValues()(0) / svd.singularValues()(2);
+  if (replicate_K.size() >= 2) {
+    const double count = static_cast<double>(replicate_K.size());
+    Eigen::Matrix3d mean_K = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d mean_b = Eigen::Vector3d::Zero();
+    double mean_r = 0;
+    for (std::size_t g = 0; g < replicate_K.size(); ++g) {
+      mean_K += replicate_K[g];
+      mean_b += replicate_b[g];
+      mean_r += replicate_radius[g];
+    }
+    mean_K /= count;
+    mean_b /= count;
+    mean_r /= count;
+    Eigen::Matrix3d var_K = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d var_b = Eigen::Vector3d::Zero();
+    double var_r = 0;
+    for (std::size_t g = 0; g < replicate_K.size(); ++g) {
+      var_K += (replicate_K[g] - mean_K).cwiseAbs2();
+      var_b += (replicate_b[g] - mean_b).cwiseAbs2();
+      var_r += (replicate_radius[g] - mean_r) * (replicate_radius[g] - mean_r);
+    }
+    const double factor = (count - 1) / count;
+    r.K_stddev = (var_K * factor).cwiseSqrt();
+    r.b_stddev = (var_b * factor).cwiseSqrt();
+    r.field_radius_stddev = std::sqrt(var_r * factor);
+  } else {
+    // No usable replicates: report 100 % uncertainty rather than a made-up precision.
+    r.K_stddev = Eigen::Matrix3d::Constant(k_scale);
+    r.b_stddev = Eigen::Vector3d::Constant(r.field_radius);
+    r.field_radius_stddev = r.field_radius;
+  }
+  r.relative_stddev =
+      std::max(largest_abs(r.K_stddev) / k_scale, largest_abs(r.b_stddev) / r.field_radius);
+
+  // Verification on calibrated inliers, the same sphere fit on raw inliers.
+  std::vector<Eigen::Vector3d> raw_inliers;
+  std::vector<Eigen::Vector3d> calibrated;
+  raw_inliers.reserve(used);
+  calibrated.reserve(used);
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    if (!inlier[i]) continue;
+    raw_inliers.push_back(samples[i]);
+    calibrated.push_back(r.K * (samples[i] - r.b));
+  }
+  const auto verification = fit_sphere(calibrated);
+  const auto uncalibrated = fit_sphere(raw_inliers);
+  if (!verification || !uncalibrated) {
+    out.refusal = {"NUMERICAL_FAILURE", "the verification sphere fit failed"};
+    return out;
+  }
+  r.verification = *verification;
+  r.uncalibrated = *uncalibrated;
+  r.coverage = compute_coverage(raw_inliers, r.b, r.K);
+
+  // Thinness of the calibrated samples: a ring or a narrow band leaves one axis unseen.
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& c : calibrated) mean += c;
+  mean /= static_cast<double>(calibrated.size());
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  for (const auto& c : calibrated) covariance += (c - mean) * (c - mean).transpose();
+  const Eigen::Vector3d spread = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(covariance)
+                                     .eigenvalues()
+                                     .cwiseMax(0.0)
+                                     .cwiseSqrt();
+  const double planarity = spread(2) > 0 ? spread(0) / spread(2) : 0;
+
+  r.verdict = Verdict::good;
+  if (r.coverage.fraction < kCoverageMarginal) {
+    raise_verdict(r, r.coverage.fraction < kCoveragePoor ? Verdict::poor : Verdict::marginal,
+                  "LOW_COVERAGE",
+                  "samples cover " + fixed(100 * r.coverage.fraction, 0) +
+                      " % of the sphere of directions; turn the sensor through more orientations");
+  }
+  if (planarity < kPlanarityPoor) {
+    raise_verdict(r, Verdict::poor, "NEAR_PLANAR",
+                  "the calibrated samples are nearly flat (thickness " + fixed(planarity, 3) +
+                      " of their width): the sensor was turned about one axis only");
+  }
+  const double residual = r.verification.radius_std / target;
+  if (residual > kResidualMarginal) {
+    raise_verdict(r, residual > kResidualPoor ? Verdict::poor : Verdict::marginal, "HIGH_RESIDUAL",
+                  "calibrated samples scatter by " + fixed(residual, 3) +
+                      " of the field radius around the sphere: noisy data or a field that "
+                      "changed during the capture");
+  }
+  if (candidate.replicate_failures > 0) {
+    raise_verdict(r, Verdict::poor, "WEAK_DETERMINATION",
+                  std::to_string(candidate.replicate_failures) +
+                      " of the jackknife subsets give no ellipsoid: the samples only barely "
+                      "determine the calibration");
+  } else if (r.relative_stddev > kDeterminationMarginal) {
+    raise_verdict(r, r.relative_stddev > kDeterminationPoor ? Verdict::poor : Verdict::marginal,
+                  "WEAK_DETERMINATION",
+                  "the calibration is uncertain by up to " + fixed(100 * r.relative_stddev, 1) +
+                      " % of its size (jackknife)");
+  }
+  const double outlier_share =
+      static_cast<double>(r.outliers) / static_cast<double>(samples.size());
+  if (outlier_share > kOutliersMarginal) {
+    raise_verdict(r, outlier_share > kOutliersPoor ? Verdict::poor : Verdict::marginal,
+                  "MANY_OUTLIERS",
+                  fixed(100 * outlier_share, 1) +
+                      " % of the samples lie off the ellipsoid and were left out");
+  }
+  if (r.condition_number > kConditionMarginal) {
+    raise_verdict(r, Verdict::marginal, "ILL_CONDITIONED",
+                  "the ellipsoid's axes differ by a factor " + fixed(r.condition_number, 1) +
+                      ": soft iron this strong is unusual; check for magnetised parts next to "
+                      "the sensor");
+  }
+  double unit_per_microtesla = 0;
+  switch (options.units) {
+    case FitOptions::Units::microtesla:
+      unit_per_microtesla = 1.0;
+      break;
+    case FitOptions::Units::gauss:
+      unit_per_microtesla = 0.01;  // 1 G = 100 uT
+      break;
+    case FitOptions::Units::milligauss:
+      unit_per_microtesla = 10.0;  // 1 mG = 0.1 uT
+      break;
+    case FitOptions::Units::counts:
+    case FitOptions::Units::unknown:
+      break;
+  }
+  if (unit_per_microtesla > 0) {
+    const double field_ut = r.field_radius / unit_per_microtesla;
+    if (field_ut < kEarthFieldMinMicrotesla || field_ut > kEarthFieldMaxMicrotesla) {
+      raise_verdict(r, Verdict::marginal, "FIELD_OUT_OF_RANGE",
+                    "the fitted field is " + fixed(field_ut, 1) + " uT, outside Earth's " +
+                        fixed(kEarthFieldMinMicrotesla, 0) + "-" +
+                        fixed(kEarthFieldMaxMicrotesla, 0) +
+                        " uT: a wrong unit or a disturbed site");
+    }
+  }
+  if (!result_is_finite(r)) {
+    out.refusal = {"NUMERICAL_FAILURE", "the fit produced a non-finite number"};
+    return out;
+  }
+  out.candidate = std::move(candidate);
+  return out;
+}
+
+// The automatic rule: a model is supported when its fit succeeded, every jackknife replicate
+// gave an ellipsoid and relative_stddev <= kDeterminationMarginal.
+bool supported(const Candidate& c) {
+  return c.replicate_failures == 0 && c.result.relative_stddev <= kDeterminationMarginal;
+}
+
+std::optional<FitRefusal> check_input(const std::vector<Eigen::Vector3d>& samples, Model model) {
+  const std::size_t needed = min_samples(model);
+  if (samples.size() < needed) {
+    return FitRefusal{"TOO_FEW_SAMPLES", "got " + std::to_string(samples.size()) +
+                                             " samples; the " + to_string(model) +
+                                             " model needs at least " + std::to_string(needed)};
+  }
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    if (!samples[i].allFinite()) {
+      return FitRefusal{"NON_FINITE_INPUT",
+                        "sample " + std::to_string(i + 1) + " is not a finite number (NaN or Inf)"};
+    }
+  }
+  const Scaling s = initial_scaling(samples);
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  for (const auto& m : samples) {
+    const Eigen::Vector3d x = (m - s.center) / (s.scale > 0 ? s.scale : 1.0);
+    covariance += x * x.transpose();
+  }
+  if (!(s.scale > 0) || !std::isfinite(s.scale) || !covariance.allFinite()) {
+    return FitRefusal{"DEGENERATE_GEOMETRY", "all samples are the same point"};
+  }
+  const Eigen::Vector3d spread = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(covariance)
+                                     .eigenvalues()
+                                     .cwiseMax(0.0)
+                                     .cwiseSqrt();
+  if (spread(1) < kDegenerateSpreadRatio * spread(2)) {
+    return FitRefusal{"DEGENERATE_GEOMETRY",
+                      "all samples lie on a line: turn the sensor through many orientations"};
+  }
+  if (spread(0) < kDegenerateSpreadRatio * spread(2)) {
+    return FitRefusal{"DEGENERATE_GEOMETRY",
+                      "all samples lie in a plane: turn the sensor about more than one axis"};
+  }
+  return std::nullopt;
+}
+
+}  // namespace
+
+std::size_t min_samples(Model model) {
+  switch (model) {
+    case Model::offset:
+    case Model::automatic:
+      return kMinSamplesOffset;
+    case Model::diagonal:
+      return kMinSamplesDiagonal;
+    case Model::full:
+      return kMinSamplesFull;
+  }
+  return kMinSamplesFull;
+}
+
+FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const FitOptions& options) {
+  FitOutcome outcome;
+  if (options.field && !(*options.field > 0 && std::isfinite(*options.field))) {
+    outcome.refusal = FitRefusal{"INVALID_OPTION", "the target field must be a positive number"};
+    return outcome;
+  }
+  if (auto refusal = check_input(samples, options.model)) {
+    outcome.refusal = std::move(refusal);
+    return outcome;
+  }
+  if (options.model != Model::automatic) {
+    CandidateOutcome fitted = fit_model(samples, options.model, options);
+    if (fitted.candidate) {
+      outcome.result = std::move(fitted.candidate->result);
+    } else {
+      outcome.refusal = fitted.refusal;
+    }
+    return outcome;
+  }
+
+  // Automatic: the richest supported model; if none is supported, the simplest that fitted.
+  std::vector<Model> order;
+  for (Model m : {Model::full, Model::diagonal, Model::offset}) {
+    if (samples.size() >= min_samples(m)) order.push_back(m);
+  }
+  std::vector<std::pair<Model, Candidate>> fitted;
+  std::optional<FitRefusal> first_refusal;
+  std::string reasons;
+  std::optional<Candidate> chosen;
+  for (Model m : order) {
+    CandidateOutcome c = fit_model(samples, m, options);
+    if (!c.candidate) {
+      if (!first_refusal) first_refusal = c.refusal;
+      reasons += std::string(reasons.empty() ? "" : "; ") + to_string(m) + ": " + c.refusal.message;
+      continue;
+    }
+    if (supported(*c.candidate)) {
+      chosen = std::move(c.candidate);
+      break;
+    }
+    reasons += std::string(reasons.empty() ? "" : "; ") + to_string(m) +
+               ": parameters uncertain by " + fixed(100 * c.candidate->result.relative_stddev, 1) +
+               " %";
+    fitted.emplace_back(m, std::move(*c.candidate));
+  }
+  if (!chosen && !fitted.empty()) chosen = std::move(fitted.back().second);
+  if (!chosen) {
+    outcome.refusal = first_refusal;
+    return outcome;
+  }
+  FitResult result = std::move(chosen->result);
+  if (result.model != Model::full) {
+    std::string why =
+        samples.size() < min_samples(Model::full) ? "too few samples for the full model" : reasons;
+    result.issues.push_back({"MODEL_REDUCED", std::string("fitted the ") + to_string(result.model) +
+                                                  " model (" + why + ")"});
+  }
+  outcome.result = std::move(result);
+  return outcome;
+}
+
+}  // namespace magcal::fit
