@@ -341,7 +341,7 @@ void ConnectionServer::request_stop() {
 
 void ConnectionServer::close_connection(std::unique_ptr<Connection> conn, bool linger) {
   const int fd = conn->stream.fd();
-  if (linger) {
+  if (linger && !stopping_) {
     // Let the reply reach the client before the close: closing with unread input sends an RST,
     // which can destroy the reply in the client's buffer. Drain briefly, bounded in time and bytes.
     ::shutdown(fd, SHUT_WR);

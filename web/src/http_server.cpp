@@ -311,15 +311,10 @@ void HttpServer::Impl::configure() {
   server.set_default_headers({{"X-Content-Type-Options", "nosniff"},
                               {"Cache-Control", "no-store"},
                               {"Referrer-Policy", "no-referrer"}});
-  server.set_payload_max_length(options.max_body_bytes);  // backstop: bodies are read by us
-  server.set_read_timeout(options.read_timeout);
-  server.set_write_timeout(options.write_timeout);
-  server.set_keep_alive_max_count(std::max<std::size_t>(options.keep_alive_max_requests, 1));
-  server.set_keep_alive_timeout(std::max<time_t>(
-      1, std::chrono::duration_cast<std::chrono::seconds>(options.keep_alive_timeout).count()));
-  // httplib's own pool is never started (ConnectionServer accepts), but keep it small if it were.
-  const std::size_t workers = options.worker_threads;
-  server.new_task_queue = [workers] { return new httplib::ThreadPool(workers); };
+  // Timeouts, keep-alive limits and the worker pool are ConnectionServer's (httplib's own accept
+  // loop, SocketStream and ThreadPool are never used). The payload limit stays as a backstop should
+  // a route ever let httplib read a body.
+  server.set_payload_max_length(options.max_body_bytes);
 
   server.set_setup_request([this](Request& req) {
     // A body we will not read must not be taken for the next request: close after the reply.

@@ -1,0 +1,7 @@
+# The HTTP layer (web/) over real sockets on a free loopback port.
+add_executable(magcal_web_tests http_server_test.cpp http_abuse_test.cpp)
+target_link_libraries(magcal_web_tests PRIVATE magcal_web GTest::gtest_main Threads::Threads
+                                               magcal_warnings)
+target_compile_definitions(magcal_web_tests PRIVATE
+  MAGCAL_WEB_STATIC_DIR="${PROJECT_SOURCE_DIR}/web/static")
+gtest_discover_tests(magcal_web_tests PROPERTIES LABELS "web" TIMEOUT 60)

@@ -1,0 +1,247 @@
+// HTTP abuse over raw sockets (issue 6): what reaches the wire, and that the server stays
+// answerable and its memory bounded. Figures are printed as "[ measured ]" lines, never asserted
+// beyond generous functional timeouts.
+#include "web_test_support.hpp"
+
+namespace magcal::web::test {
+namespace {
+
+class HttpAbuseTest : public ::testing::Test {
+ protected:
+  RecordingService service;
+};
+
+TEST_F(HttpAbuseTest, HugeBodyIs413FromTheContentLengthAlone) {
+  RunningServer server(service, {});  // 64 KiB body cap
+  const std::size_t five_mb = 5 * 1024 * 1024;
+  RawConnection conn(server.port());
+  const auto start = Clock::now();
+  // Only the headers: had the server tried to read the body, no reply would come.
+  conn.send(
+      "POST /start HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+      "Content-Length: " +
+      std::to_string(five_mb) + "\r\n\r\n");
+  const auto reply = conn.read_reply(5000ms);
+  const double reply_ms = ms_since(start);
+  EXPECT_EQ(reply.status, 413) << reply.head;
+  EXPECT_EQ(reply.json()["error"]["code"], "PAYLOAD_TOO_LARGE");
+  EXPECT_EQ(lower(reply.header("Connection")), "close");
+  // The rest of the body is not waited for: the server closes the connection.
+  const std::string chunk(64 * 1024, 'x');
+  std::size_t accepted = 0;
+  for (int i = 0; i < 80 && accepted < five_mb; ++i) {
+    const std::size_t n = conn.send(chunk, 200ms);
+    accepted += n;
+    if (n < chunk.size()) break;
+  }
+  EXPECT_LT(accepted, five_mb) << "the server took the whole body";
+  EXPECT_EQ(service.count("start"), 0U);
+  std::printf("[ measured ] 5 MB body: 413 after %.2f ms; server took %zu of %zu bytes\n", reply_ms,
+              accepted, five_mb);
+  EXPECT_LT(reply_ms, 5000.0);
+}
+
+TEST_F(HttpAbuseTest, HugeBodyWithBodySentAlsoGets413) {
+  RunningServer server(service, {});
+  RawConnection conn(server.port());
+  const std::string body(5 * 1024 * 1024, 'x');
+  std::thread sender([&] {
+    conn.send("POST /fit HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: " +
+                  std::to_string(body.size()) + "\r\n\r\n" + body,
+              3000ms);
+  });
+  const auto start = Clock::now();
+  const auto reply = conn.read_reply(5000ms);
+  const double reply_ms = ms_since(start);
+  sender.join();
+  EXPECT_EQ(reply.status, 413) << reply.head;
+  std::printf("[ measured ] 5 MB body sent at once: 413 after %.2f ms\n", reply_ms);
+}
+
+TEST_F(HttpAbuseTest, ExpectContinueWithHugeBodyIsRefusedBeforeTheBody) {
+  RunningServer server(service, {});
+  RawConnection conn(server.port());
+  conn.send(
+      "POST /start HTTP/1.1\r\nHost: 127.0.0.1\r\nExpect: 100-continue\r\n"
+      "Content-Length: 5242880\r\n\r\n");
+  const auto reply = conn.read_reply(5000ms);
+  EXPECT_EQ(reply.status, 413) << reply.head;
+  EXPECT_EQ(reply.json()["error"]["code"], "PAYLOAD_TOO_LARGE");
+}
+
+TEST_F(HttpAbuseTest, ChunkedUploadIsRefusedWithoutReadingIt) {
+  ServerOptions options;
+  options.read_timeout = 4000ms;
+  RunningServer server(service, options);
+  RawConnection conn(server.port());
+  const auto start = Clock::now();
+  // Headers only, no chunk: a server that read the body would wait for the read timeout.
+  conn.send("POST /start HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: chunked\r\n\r\n");
+  const auto reply = conn.read_reply(3000ms);
+  const double reply_ms = ms_since(start);
+  EXPECT_EQ(reply.status, 411) << reply.head;
+  EXPECT_EQ(reply.json()["error"]["code"], "LENGTH_REQUIRED");
+  EXPECT_LT(reply_ms, 3000.0) << "the reply waited for a body";
+  // Chunks sent afterwards are not taken as requests: the connection is closed.
+  conn.send("10\r\n{\"label\":\"aaaa\"}\r\n0\r\n\r\nGET /status HTTP/1.1\r\nHost: x\r\n\r\n");
+  EXPECT_TRUE(conn.closed_by_server(3000ms));
+  EXPECT_EQ(conn.buffer().find("HTTP/1.1"), std::string::npos) << conn.buffer();
+  EXPECT_EQ(service.calls().size(), 0U);
+  std::printf("[ measured ] chunked upload: 411 after %.2f ms\n", reply_ms);
+
+  // A big chunked upload streamed at once gets the same answer.
+  RawConnection streaming(server.port());
+  std::string chunks;
+  for (int i = 0; i < 256; ++i) chunks += "4000\r\n" + std::string(0x4000, 'y') + "\r\n";
+  std::thread sender([&] {
+    streaming.send("POST /fit HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: chunked\r\n\r\n" +
+                       chunks + "0\r\n\r\n",
+                   3000ms);
+  });
+  const auto refused = streaming.read_reply(5000ms);
+  sender.join();
+  EXPECT_EQ(refused.status, 411);
+  EXPECT_EQ(service.calls().size(), 0U);
+}
+
+// Sends `request` from a thread (the server stops reading it) and reads the answer.
+HttpReply send_oversized(int port, const std::string& request) {
+  RawConnection conn(port);
+  std::thread sender([&] { conn.send(request, 3000ms); });
+  auto reply = conn.read_reply(5000ms);
+  sender.join();
+  return reply;
+}
+
+TEST_F(HttpAbuseTest, TenThousandHeadersAreRefusedWithMemoryBounded) {
+  RunningServer server(service, {});
+  http(server.port(), "GET", "/health");  // warm up: threads and buffers exist
+  std::string request = "GET /status HTTP/1.1\r\nHost: 127.0.0.1\r\n";
+  for (int i = 0; i < 10000; ++i) request += "X-Header-" + std::to_string(i) + ": value\r\n";
+  request += "\r\n";
+  const long rss_before = vm_rss_kib();
+  for (int round = 0; round < 5; ++round) {
+    const auto reply = send_oversized(server.port(), request);
+    EXPECT_EQ(reply.status, 431) << reply.head;
+    EXPECT_EQ(reply.json()["error"]["code"], "HEADERS_TOO_LARGE");
+  }
+  const long rss_after = vm_rss_kib();
+  std::printf("[ measured ] 5 x 10,000 headers (%zu bytes each): VmRSS %ld -> %ld KiB (%+ld)\n",
+              request.size(), rss_before, rss_after, rss_after - rss_before);
+  EXPECT_LT(rss_after - rss_before, 16 * 1024) << "memory grew with the headers";
+  EXPECT_EQ(service.count("status"), 0U);
+  EXPECT_EQ(http(server.port(), "GET", "/status").status, 200);
+}
+
+TEST_F(HttpAbuseTest, MegabyteRequestLineIsRefusedWithMemoryBounded) {
+  RunningServer server(service, {});
+  http(server.port(), "GET", "/health");
+  const std::string request =
+      "GET /status?" + std::string(1024 * 1024, 'a') + " HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n";
+  const long rss_before = vm_rss_kib();
+  for (int round = 0; round < 5; ++round) {
+    const auto reply = send_oversized(server.port(), request);
+    EXPECT_EQ(reply.status, 414) << reply.head;
+    EXPECT_EQ(reply.json()["error"]["code"], "URI_TOO_LONG");
+  }
+  const long rss_after = vm_rss_kib();
+  std::printf("[ measured ] 5 x 1 MB request line: VmRSS %ld -> %ld KiB (%+ld)\n", rss_before,
+              rss_after, rss_after - rss_before);
+  EXPECT_LT(rss_after - rss_before, 16 * 1024) << "memory grew with the request line";
+  EXPECT_EQ(service.count("status"), 0U);
+}
+
+TEST_F(HttpAbuseTest, IdleKeepAliveAndSlowlorisDoNotBlockStatus) {
+  ServerOptions options;
+  options.worker_threads = 4;  // far fewer workers than idle connections
+  options.read_timeout = 3000ms;
+  options.keep_alive_timeout = 10000ms;
+  RunningServer server(service, options);
+  // 50 idle keep-alive connections: each made a request and stays open.
+  std::vector<std::unique_ptr<RawConnection>> idle;
+  for (int i = 0; i < 50; ++i) {
+    idle.push_back(std::make_unique<RawConnection>(server.port()));
+    idle.back()->send(request_text("GET", "/health", {}, {}, true));
+    ASSERT_EQ(idle.back()->read_reply().status, 200);
+  }
+  // 20 more that connect and say nothing.
+  std::vector<std::unique_ptr<RawConnection>> silent;
+  for (int i = 0; i < 20; ++i) silent.push_back(std::make_unique<RawConnection>(server.port()));
+  // The slowloris: one header byte every 500 ms, for longer than the header deadline.
+  std::atomic<bool> done{false};
+  RawConnection slow(server.port());
+  std::thread slowloris([&] {
+    const std::string request = "GET /status HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ";
+    std::size_t i = 0;
+    while (!done && i < 40) {
+      slow.send(std::string(1, i < request.size() ? request[i] : 'z'), 500ms);
+      ++i;
+      for (int t = 0; t < 10 && !done; ++t) std::this_thread::sleep_for(50ms);
+    }
+  });
+  std::this_thread::sleep_for(700ms);  // the slowloris is mid-request
+  std::vector<double> latencies;
+  for (int i = 0; i < 10; ++i) {
+    const auto start = Clock::now();
+    RawConnection conn(server.port());
+    conn.send(request_text("GET", "/status"));
+    const auto reply = conn.read_reply(5000ms);
+    latencies.push_back(ms_since(start));
+    EXPECT_EQ(reply.status, 200) << "GET /status #" << i << " not answered";
+    std::this_thread::sleep_for(200ms);
+  }
+  // The slowloris is cut off at the header deadline with 408.
+  const auto slow_reply = slow.read_reply(8000ms);
+  done = true;
+  slowloris.join();
+  EXPECT_EQ(slow_reply.status, 408) << slow_reply.head;
+  std::sort(latencies.begin(), latencies.end());
+  std::printf(
+      "[ measured ] GET /status with 50 idle keep-alive + 20 silent + 1 slowloris, 4 workers: "
+      "median %.2f ms, max %.2f ms (10 requests)\n",
+      latencies[latencies.size() / 2], latencies.back());
+  // The idle ones are still usable (they were parked, not dropped).
+  idle.front()->send(request_text("GET", "/health", {}, {}, true));
+  EXPECT_EQ(idle.front()->read_reply().status, 200);
+}
+
+TEST_F(HttpAbuseTest, ConnectionsBeyondTheLimitAreClosedAndServiceRecovers) {
+  ServerOptions options;
+  options.max_connections = 10;
+  RunningServer server(service, options);
+  std::vector<std::unique_ptr<RawConnection>> held;
+  for (int i = 0; i < 10; ++i) held.push_back(std::make_unique<RawConnection>(server.port()));
+  std::this_thread::sleep_for(200ms);  // accepted and parked
+  RawConnection extra(server.port());
+  EXPECT_TRUE(extra.closed_by_server(2000ms)) << "the 11th connection was kept";
+  held.clear();
+  HttpReply reply;
+  for (int attempt = 0; attempt < 50 && reply.status != 200; ++attempt) {
+    std::this_thread::sleep_for(50ms);
+    reply = http(server.port(), "GET", "/status");
+  }
+  EXPECT_EQ(reply.status, 200);
+}
+
+TEST_F(HttpAbuseTest, StopDoesNotWaitForSlowClients) {
+  ServerOptions options;
+  options.read_timeout = 5000ms;
+  auto server = std::make_unique<RunningServer>(service, options);
+  RawConnection half(server->port());
+  half.send("GET /status HTTP/1.1\r\nHost: 127.0.0.1\r\n");  // headers never finished
+  RawConnection body(server->port());
+  body.send("POST /start HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 100\r\n\r\n{");
+  RawConnection idle(server->port());
+  std::this_thread::sleep_for(300ms);
+  const double stop_ms = server->stop();
+  std::printf(
+      "[ measured ] stop() with a half-sent request, a half-sent body and an idle "
+      "connection: %.1f ms\n",
+      stop_ms);
+  EXPECT_LT(stop_ms, 3000.0);
+  EXPECT_TRUE(half.closed_by_server(1000ms));
+  EXPECT_TRUE(idle.closed_by_server(1000ms));
+}
+
+}  // namespace
+}  // namespace magcal::web::test
