@@ -1,1 +1,10 @@
-# placeholder: filled in by the owner of report/
+# Result JSON, firmware/autopilot exports and the sample-file reader (no device or network I/O).
+add_library(magcal_report STATIC
+  src/result_json.cpp
+  src/exports.cpp
+  src/sample_file.cpp)
+target_include_directories(magcal_report PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(magcal_report
+  PUBLIC magcal_fit nlohmann_json::nlohmann_json
+  PRIVATE magcal_warnings)
+target_compile_definitions(magcal_report PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")

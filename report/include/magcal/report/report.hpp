@@ -3,6 +3,7 @@
 // Depends on fit/ and nlohmann-json; no device or network I/O.
 #pragma once
 
+#include <array>
 #include <cstddef>
 #include <istream>
 #include <optional>
@@ -17,14 +18,29 @@
 
 namespace magcal::report {
 
+using Units = fit::FitOptions::Units;
+
 // Extra context that the fit itself does not know.
 struct ResultContext {
   std::size_t skipped_lines = 0;  // input lines skipped by --skip-bad
+  Units units = Units::unknown;   // unit of the input samples, written as "units" in the JSON
 };
+
+// "counts", "uT", "gauss", "mG" or "unknown": the spelling used in the result JSON.
+const char* to_string(Units units);
+// Accepts counts|ut|gauss|mg|unknown (any case, also "µT"/"milligauss"/"microtesla").
+std::optional<Units> parse_units(const std::string& text);
 
 // The result JSON documented in README.md ("calibration", "verification", "uncalibrated",
 // "noise", "coverage", "samples", "quality"). Contains no NaN/Inf.
 nlohmann::json result_to_json(const fit::FitResult& result, const ResultContext& context = {});
+
+// Thrown by result_to_json when a value to be written is NaN or Inf: that is a bug upstream,
+// and printing it would hand a user a number that means nothing.
+class NonFiniteValueError : public std::logic_error {
+ public:
+  using std::logic_error::logic_error;
+};
 
 // {"error": {"code": ..., "message": ...}} for a refusal.
 nlohmann::json refusal_to_json(const fit::FitRefusal& refusal);
@@ -32,9 +48,31 @@ nlohmann::json refusal_to_json(const fit::FitRefusal& refusal);
 enum class ExportFormat { json, c, ardupilot, px4 };
 std::optional<ExportFormat> parse_export_format(const std::string& text);
 
+const char* to_string(ExportFormat format);
+
 // Renders an export from the result JSON (so the daemon can export a stored result).
 // Throws std::invalid_argument if the JSON lacks the calibration fields.
+//   json       the result JSON, pretty-printed
+//   c          C initialisers float mag_b[3], float mag_K[3][3] in input units: c = K (m - b)
+//   ardupilot  COMPASS_OFS_*, COMPASS_DIA_*, COMPASS_ODI_* as a Mission Planner .param file
+//   px4        `param set CAL_MAG0_*` lines for the PX4 shell
+// Each ends with a newline.
 std::string render_export(const nlohmann::json& result_json, ExportFormat format);
+
+// What an autopilot needs: field = matrix * (raw - offset), matrix symmetric (no rotation) and
+// scaled so the corrected field keeps its magnitude (|field| ~ field_radius, not 1).
+// offset = b and matrix = K_sym * field_radius / target_field, where K_sym is the symmetric
+// square root of K^T K (equal to K when the form is symmetric). Input units.
+struct AutopilotCalibration {
+  Eigen::Vector3d offset = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d matrix = Eigen::Matrix3d::Identity();
+};
+// Throws std::invalid_argument like render_export.
+AutopilotCalibration autopilot_calibration(const nlohmann::json& result_json);
+
+// The symmetric positive-definite square root of K^T K: the same ellipsoid as K without the
+// rotation an upper-triangular K carries.
+Eigen::Matrix3d symmetric_soft_iron(const Eigen::Matrix3d& K);
 
 // --- the sample-file reader of `magcal fit` ---
 
@@ -49,6 +87,7 @@ struct SampleFile {
   std::vector<Eigen::Vector3d> samples;
   std::size_t skipped_lines = 0;
   std::optional<std::vector<std::string>> header;  // header names when a header line was found
+  std::array<std::size_t, 3> columns{0, 1, 2};     // 0-based columns the samples were taken from
 };
 
 // Error with the 1-based line number it concerns (0 when not about one line).
@@ -64,6 +103,20 @@ class SampleFileError : public std::runtime_error {
 
 // Reads one sample per line: numbers separated by commas or whitespace; '#' lines and a header
 // line are skipped. Throws SampleFileError for a malformed line unless skip_bad.
+//
+// Rules:
+// - A separator is a run of spaces/tabs holding at most one comma; "1,,3" has an empty field 2.
+// - The header is the first non-comment line when none of its fields is a number; its names are
+//   kept. Selecting columns by name requires it.
+// - Default columns: the first three fields that are numbers on the first data line.
+// - Malformed (an error naming the line, or skipped and counted with skip_bad): a selected field
+//   missing, empty, not a number, out of range, NaN or Inf. Fields not selected are not checked.
+// - An unknown column name or a bad column spec is an error even with skip_bad (line 0, or the
+//   header's line), listing the header's names.
 SampleFile read_sample_file(std::istream& in, const SampleFileOptions& options);
+
+// Splits "a,b,c" into the three column specs of SampleFileOptions::columns; throws
+// std::invalid_argument unless there are exactly three non-empty entries.
+std::vector<std::string> parse_column_list(const std::string& text);
 
 }  // namespace magcal::report

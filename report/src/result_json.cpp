@@ -1,0 +1,172 @@
+// The result JSON shared by `magcal fit` and the daemon's /result (shape: README.md).
+#include <cctype>
+#include <cmath>
+#include <string>
+
+#include "magcal/report/report.hpp"
+
+namespace magcal::report {
+namespace {
+
+using nlohmann::json;
+
+// Every number goes through here: a NaN or Inf in a result is a bug upstream, so it is thrown
+// (naming the field) rather than printed as null or as a number that means nothing.
+double checked(double value, const std::string& name) {
+  if (!std::isfinite(value)) {
+    throw NonFiniteValueError("result field '" + name + "' is not finite (" +
+                              std::to_string(value) + ")");
+  }
+  return value;
+}
+
+json vector_json(const Eigen::Vector3d& v, const std::string& name) {
+  json out = json::array();
+  for (Eigen::Index i = 0; i < 3; ++i) {
+    out.push_back(checked(v[i], name + "[" + std::to_string(i) + "]"));
+  }
+  return out;
+}
+
+json matrix_json(const Eigen::Matrix3d& m, const std::string& name) {
+  json out = json::array();
+  for (Eigen::Index r = 0; r < 3; ++r) {
+    json row = json::array();
+    for (Eigen::Index c = 0; c < 3; ++c) {
+      row.push_back(
+          checked(m(r, c), name + "[" + std::to_string(r) + "][" + std::to_string(c) + "]"));
+    }
+    out.push_back(row);
+  }
+  return out;
+}
+
+json sphere_json(const fit::SphereFit& sphere, const std::string& name) {
+  return {{"center", vector_json(sphere.center, name + ".center")},
+          {"radius", checked(sphere.radius, name + ".radius")},
+          {"radius_std", checked(sphere.radius_std, name + ".radius_std")}};
+}
+
+// Local spellings, identical to fit::to_string, so the JSON can be made without the fit engine.
+const char* model_name(fit::Model model) {
+  switch (model) {
+    case fit::Model::offset:
+      return "offset";
+    case fit::Model::diagonal:
+      return "diagonal";
+    case fit::Model::full:
+      return "full";
+    case fit::Model::automatic:
+      return "auto";
+  }
+  return "unknown";
+}
+
+const char* form_name(fit::Form form) {
+  switch (form) {
+    case fit::Form::symmetric:
+      return "symmetric";
+    case fit::Form::upper:
+      return "upper";
+  }
+  return "unknown";
+}
+
+const char* verdict_name(fit::Verdict verdict) {
+  switch (verdict) {
+    case fit::Verdict::good:
+      return "good";
+    case fit::Verdict::marginal:
+      return "marginal";
+    case fit::Verdict::poor:
+      return "poor";
+  }
+  return "unknown";
+}
+
+std::string lowercase(const std::string& text) {
+  std::string out = text;
+  for (char& c : out) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return out;
+}
+
+}  // namespace
+
+const char* to_string(Units units) {
+  switch (units) {
+    case Units::counts:
+      return "counts";
+    case Units::microtesla:
+      return "uT";
+    case Units::gauss:
+      return "gauss";
+    case Units::milligauss:
+      return "mG";
+    case Units::unknown:
+      return "unknown";
+  }
+  return "unknown";
+}
+
+std::optional<Units> parse_units(const std::string& text) {
+  const std::string t = lowercase(text);
+  if (t == "counts" || t == "count" || t == "lsb") return Units::counts;
+  if (t == "ut" || t == "\xc2\xb5t" || t == "microtesla") return Units::microtesla;
+  if (t == "gauss" || t == "g" || t == "ga") return Units::gauss;
+  if (t == "mg" || t == "milligauss" || t == "mga") return Units::milligauss;
+  if (t == "unknown") return Units::unknown;
+  return std::nullopt;
+}
+
+json result_to_json(const fit::FitResult& result, const ResultContext& context) {
+  json calibration = {
+      {"model", model_name(result.model)},
+      {"form", form_name(result.form)},
+      {"K", matrix_json(result.K, "calibration.K")},
+      {"b", vector_json(result.b, "calibration.b")},
+      {"K_stddev", matrix_json(result.K_stddev, "calibration.K_stddev")},
+      {"b_stddev", vector_json(result.b_stddev, "calibration.b_stddev")},
+      {"field_radius", checked(result.field_radius, "calibration.field_radius")},
+      {"target_field", checked(result.target_field, "calibration.target_field")},
+  };
+
+  std::string hit;
+  hit.reserve(result.coverage.hit.size());
+  for (bool region_hit : result.coverage.hit) hit.push_back(region_hit ? '1' : '0');
+  json coverage = {
+      {"fraction", checked(result.coverage.fraction, "coverage.fraction")},
+      {"regions_total", result.coverage.regions_total},
+      {"regions_hit", result.coverage.regions_hit},
+      {"bands", fit::kCoverageBands},
+      {"sectors", fit::kCoverageSectors},
+      {"hit", hit},
+  };
+
+  json issues = json::array();
+  for (const fit::Issue& issue : result.issues) {
+    issues.push_back({{"code", issue.code}, {"message", issue.message}});
+  }
+
+  return {
+      {"magcal_version", MAGCAL_VERSION},
+      {"model_equation", "C = K (m - b)"},
+      {"units", to_string(context.units)},
+      {"calibration", calibration},
+      {"verification", sphere_json(result.verification, "verification")},
+      {"uncalibrated", sphere_json(result.uncalibrated, "uncalibrated")},
+      {"noise", {{"sigma", checked(result.noise_sigma, "noise.sigma")}}},
+      {"coverage", coverage},
+      {"samples",
+       {{"total", result.samples_total},
+        {"used", result.samples_used},
+        {"outliers", result.outliers},
+        {"skipped_lines", context.skipped_lines}}},
+      {"quality", {{"verdict", verdict_name(result.verdict)}, {"issues", issues}}},
+  };
+}
+
+json refusal_to_json(const fit::FitRefusal& refusal) {
+  return {{"error", {{"code", refusal.code}, {"message", refusal.message}}}};
+}
+
+}  // namespace magcal::report

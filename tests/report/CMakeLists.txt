@@ -1,0 +1,17 @@
+# report/: the sample-file reader, the result JSON, the exports, and `magcal fit` as a process.
+add_executable(report_test
+  sample_file_test.cpp
+  result_json_test.cpp
+  exports_test.cpp)
+target_link_libraries(report_test PRIVATE magcal_report GTest::gtest_main magcal_warnings)
+gtest_discover_tests(report_test)
+
+# Runs the real `magcal` binary on real files.
+add_executable(fit_command_test fit_command_test.cpp)
+target_link_libraries(fit_command_test
+  PRIVATE magcal_report GTest::gtest_main nlohmann_json::nlohmann_json magcal_warnings)
+target_compile_definitions(fit_command_test PRIVATE
+  MAGCAL_TESTDATA_DIR="${PROJECT_SOURCE_DIR}/testdata"
+  MAGCAL_PATH="$<TARGET_FILE:magcal>")
+add_dependencies(fit_command_test magcal)
+gtest_discover_tests(fit_command_test)

@@ -1,0 +1,270 @@
+// Exports: golden checks for a known K and b, and the autopilots' own correction formulas
+// (ArduPilot: field = M (raw + OFS) in mG; PX4: S (raw - OFF) in gauss) applied to the exported
+// numbers must reproduce K (m - b) scaled to the field radius.
+#include <cmath>
+#include <map>
+#include <numbers>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <Eigen/Cholesky>
+#include <Eigen/LU>
+
+#include "magcal/report/report.hpp"
+
+namespace magcal::report {
+namespace {
+
+using nlohmann::json;
+
+// Exports print 9 significant digits (float precision); this is what reading them back loses.
+constexpr double kPrintedRelativeTolerance = 2e-8;
+
+Eigen::Matrix3d symmetric_test_K() {
+  Eigen::Matrix3d K;
+  K << 4.1e-3, 1.2e-4, -3.0e-4,  //
+      1.2e-4, 3.9e-3, 2.0e-4,    //
+      -3.0e-4, 2.0e-4, 4.7e-3;
+  return K;
+}
+
+Eigen::Matrix3d upper_test_K() {  // the thesis's K_m
+  Eigen::Matrix3d K;
+  K << 4.08e-3, 2.54e-5, 5.36e-4, 0, 4.04e-3, -1.13e-4, 0, 0, 4.77e-3;
+  return K;
+}
+
+json result_json_for(const Eigen::Matrix3d& K, const Eigen::Vector3d& b, double field_radius,
+                     Units units, fit::Form form = fit::Form::symmetric,
+                     double target_field = 1.0) {
+  fit::FitResult result;
+  result.model = fit::Model::full;
+  result.form = form;
+  result.K = K;
+  result.b = b;
+  result.field_radius = field_radius;
+  result.target_field = target_field;
+  result.verdict = fit::Verdict::good;
+  ResultContext context;
+  context.units = units;
+  return result_to_json(result, context);
+}
+
+// Directions spread over the sphere (a Fibonacci lattice), for points on the fitted ellipsoid.
+std::vector<Eigen::Vector3d> directions(int count) {
+  std::vector<Eigen::Vector3d> out;
+  const double golden_angle = std::numbers::pi * (3.0 - std::sqrt(5.0));
+  for (int i = 0; i < count; ++i) {
+    const double z = 1.0 - 2.0 * (i + 0.5) / count;
+    const double r = std::sqrt(1.0 - z * z);
+    out.emplace_back(r * std::cos(golden_angle * i), r * std::sin(golden_angle * i), z);
+  }
+  return out;
+}
+
+// Parameters of an export: "NAME,VALUE" (ArduPilot) or "param set NAME VALUE" (PX4) lines.
+std::map<std::string, double> parse_params(const std::string& text) {
+  std::map<std::string, double> params;
+  std::istringstream in(text);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    if (line.rfind("param set ", 0) == 0) {
+      std::istringstream fields(line.substr(10));
+      std::string name;
+      double value = 0;
+      fields >> name >> value;
+      EXPECT_FALSE(fields.fail()) << line;
+      params[name] = value;
+    } else {
+      const auto comma = line.find(',');
+      EXPECT_NE(comma, std::string::npos) << line;
+      params[line.substr(0, comma)] = std::stod(line.substr(comma + 1));
+    }
+  }
+  return params;
+}
+
+Eigen::Matrix3d symmetric_from(double dx, double dy, double dz, double ox, double oy, double oz) {
+  Eigen::Matrix3d m;
+  m << dx, ox, oy, ox, dy, oz, oy, oz, dz;
+  return m;
+}
+
+// ArduPilot's correct_field(): field = M (raw + OFS).
+Eigen::Matrix3d ardupilot_matrix(std::map<std::string, double>& p) {
+  return symmetric_from(p.at("COMPASS_DIA_X"), p.at("COMPASS_DIA_Y"), p.at("COMPASS_DIA_Z"),
+                        p.at("COMPASS_ODI_X"), p.at("COMPASS_ODI_Y"), p.at("COMPASS_ODI_Z"));
+}
+
+// PX4's Magnetometer::Correct(): S (raw - OFF).
+Eigen::Matrix3d px4_matrix(std::map<std::string, double>& p) {
+  return symmetric_from(p.at("CAL_MAG0_XSCALE"), p.at("CAL_MAG0_YSCALE"), p.at("CAL_MAG0_ZSCALE"),
+                        p.at("CAL_MAG0_XODIAG"), p.at("CAL_MAG0_YODIAG"), p.at("CAL_MAG0_ZODIAG"));
+}
+
+void expect_near_relative(const Eigen::Vector3d& actual, const Eigen::Vector3d& expected,
+                          double scale, const std::string& what) {
+  EXPECT_LE((actual - expected).norm(), kPrintedRelativeTolerance * 10 * scale)
+      << what << ": " << actual.transpose() << " vs " << expected.transpose();
+}
+
+TEST(ArdupilotExport, OffsetsAreMinusBInMilligaussAndTheMatrixIsKTimesTheRadius) {
+  const Eigen::Matrix3d K = symmetric_test_K();
+  const Eigen::Vector3d b(-6.316, -20.961, -3.862);  // uT
+  const double radius_ut = 48.0;
+  auto p = parse_params(
+      render_export(result_json_for(K, b, radius_ut, Units::microtesla), ExportFormat::ardupilot));
+  ASSERT_EQ(p.size(), 9u);
+  EXPECT_NEAR(p.at("COMPASS_OFS_X"), 63.16, 1e-6);  // -b, 1 uT = 10 mG
+  EXPECT_NEAR(p.at("COMPASS_OFS_Y"), 209.61, 1e-6);
+  EXPECT_NEAR(p.at("COMPASS_OFS_Z"), 38.62, 1e-6);
+  const Eigen::Matrix3d M = ardupilot_matrix(p);
+  EXPECT_LE((M - K * radius_ut).norm(), kPrintedRelativeTolerance * 10 * M.norm());
+
+  // ArduPilot's formula on points of the ellipsoid reproduces K (m - b) * R, in mG.
+  const Eigen::Vector3d ofs(p.at("COMPASS_OFS_X"), p.at("COMPASS_OFS_Y"), p.at("COMPASS_OFS_Z"));
+  for (const Eigen::Vector3d& u : directions(50)) {
+    const Eigen::Vector3d m_ut = b + K.inverse() * u;
+    const Eigen::Vector3d field_mg = M * (m_ut * 10.0 + ofs);
+    expect_near_relative(field_mg, K * (m_ut - b) * radius_ut * 10.0, 480, "field");
+    EXPECT_NEAR(field_mg.norm(), radius_ut * 10.0, 1e-4);
+  }
+}
+
+TEST(ArdupilotExport, UpperFormBecomesTheSymmetricMatrixOfTheSameEllipsoid) {
+  const Eigen::Matrix3d K = upper_test_K();
+  const Eigen::Vector3d b(-63.16, -209.61, -38.62);
+  const double radius_mg = 480.0;
+  auto p = parse_params(
+      render_export(result_json_for(K, b, radius_mg, Units::milligauss, fit::Form::upper),
+                    ExportFormat::ardupilot));
+  const Eigen::Matrix3d M = ardupilot_matrix(p);  // symmetric by construction of the format
+  // Same ellipsoid: M^T M = R^2 K^T K.
+  const Eigen::Matrix3d expected_a = K.transpose() * K * radius_mg * radius_mg;
+  EXPECT_LE((M.transpose() * M - expected_a).norm(), 1e-6 * expected_a.norm());
+  // No rotation: M is positive definite (its own principal root).
+  EXPECT_EQ(M.llt().info(), Eigen::Success);
+  EXPECT_NEAR(p.at("COMPASS_OFS_X"), 63.16, 1e-6);  // mG in, mG out
+  const Eigen::Vector3d ofs(p.at("COMPASS_OFS_X"), p.at("COMPASS_OFS_Y"), p.at("COMPASS_OFS_Z"));
+  for (const Eigen::Vector3d& u : directions(50)) {
+    const Eigen::Vector3d m = b + K.inverse() * u;
+    EXPECT_NEAR((M * (m + ofs)).norm(), radius_mg, 1e-4 * radius_mg);
+  }
+}
+
+TEST(ArdupilotExport, RawCountsAreSaidToBeCountsAndLeftUnconverted) {
+  const Eigen::Vector3d b(-63.16, -209.61, -38.62);
+  const std::string text =
+      render_export(result_json_for(upper_test_K(), b, 230.0, Units::counts, fit::Form::upper),
+                    ExportFormat::ardupilot);
+  EXPECT_NE(text.find("WARNING: the input was in raw counts"), std::string::npos) << text;
+  EXPECT_NE(text.find("NOT milligauss"), std::string::npos) << text;
+  auto p = parse_params(text);
+  EXPECT_NEAR(p.at("COMPASS_OFS_Y"), 209.61, 1e-6);
+}
+
+TEST(ArdupilotExport, FieldScaledKIsNormalisedByTheTargetField) {
+  // K fitted to |C| = 50 (--field 50): the matrix still keeps the measured radius.
+  const Eigen::Matrix3d K = symmetric_test_K() * 50.0;
+  const Eigen::Vector3d b(1, 2, 3);
+  auto p = parse_params(
+      render_export(result_json_for(K, b, 48.0, Units::microtesla, fit::Form::symmetric, 50.0),
+                    ExportFormat::ardupilot));
+  EXPECT_NEAR(p.at("COMPASS_DIA_X"), symmetric_test_K()(0, 0) * 48.0, 1e-7);
+}
+
+TEST(Px4Export, OffsetsArePlusBInGaussAndScaleTimesRawMinusOffsetIsTheField) {
+  const Eigen::Matrix3d K = symmetric_test_K();
+  const Eigen::Vector3d b(-6.316, -20.961, -3.862);  // uT
+  const double radius_ut = 48.0;
+  const std::string text =
+      render_export(result_json_for(K, b, radius_ut, Units::microtesla), ExportFormat::px4);
+  auto p = parse_params(text);
+  ASSERT_EQ(p.size(), 9u);
+  EXPECT_NEAR(p.at("CAL_MAG0_XOFF"), -0.06316, 1e-9);  // +b, 1 uT = 0.01 gauss
+  EXPECT_NEAR(p.at("CAL_MAG0_YOFF"), -0.20961, 1e-9);
+  EXPECT_NEAR(p.at("CAL_MAG0_ZOFF"), -0.03862, 1e-9);
+  const Eigen::Matrix3d S = px4_matrix(p);
+  EXPECT_LE((S - K * radius_ut).norm(), kPrintedRelativeTolerance * 10 * S.norm());
+  const Eigen::Vector3d off(p.at("CAL_MAG0_XOFF"), p.at("CAL_MAG0_YOFF"), p.at("CAL_MAG0_ZOFF"));
+  for (const Eigen::Vector3d& u : directions(50)) {
+    const Eigen::Vector3d m_ut = b + K.inverse() * u;
+    const Eigen::Vector3d field_gauss = S * (m_ut * 0.01 - off);
+    expect_near_relative(field_gauss, K * (m_ut - b) * radius_ut * 0.01, 0.48, "field");
+  }
+}
+
+TEST(Px4Export, GaussInputIsNotRescaledAndCountsAreFlagged) {
+  const Eigen::Vector3d b(0.148, 0.390, -0.059);
+  auto p = parse_params(render_export(
+      result_json_for(symmetric_test_K() * 1000, b, 0.31, Units::gauss), ExportFormat::px4));
+  EXPECT_NEAR(p.at("CAL_MAG0_YOFF"), 0.390, 1e-9);
+  const std::string counts = render_export(
+      result_json_for(upper_test_K(), Eigen::Vector3d(-63, -209, -38), 230.0, Units::counts),
+      ExportFormat::px4);
+  EXPECT_NE(counts.find("NOT gauss"), std::string::npos) << counts;
+  EXPECT_NEAR(parse_params(counts).at("CAL_MAG0_XOFF"), -63, 1e-9);
+}
+
+TEST(CExport, HoldsKAndBAsFloatInitialisersAndSaysHowToApplyThem) {
+  const Eigen::Matrix3d K = upper_test_K();
+  const Eigen::Vector3d b(-63.16, -209.61, -38.62);
+  const std::string text =
+      render_export(result_json_for(K, b, 230.0, Units::counts, fit::Form::upper), ExportFormat::c);
+  EXPECT_NE(text.find("c = K (m - b)"), std::string::npos) << text;
+  EXPECT_NE(text.find("const float mag_b[3] = {-63.16f, -209.61f, -38.62f};"), std::string::npos)
+      << text;
+  EXPECT_NE(text.find("const float mag_K[3][3] = {\n    {0.00408f, 2.54e-05f, 0.000536f},\n"
+                      "    {0.0f, 0.00404f, -0.000113f},\n    {0.0f, 0.0f, 0.00477f},\n};"),
+            std::string::npos)
+      << text;
+  EXPECT_NE(text.find("raw counts"), std::string::npos) << text;
+}
+
+TEST(JsonExport, IsTheResultPrettyPrinted) {
+  const json result =
+      result_json_for(symmetric_test_K(), Eigen::Vector3d(1, 2, 3), 48.0, Units::microtesla);
+  const std::string text = render_export(result, ExportFormat::json);
+  EXPECT_EQ(json::parse(text), result);
+  EXPECT_NE(text.find("\n  \"calibration\""), std::string::npos);
+}
+
+TEST(Export, RejectsJsonWithoutACalibration) {
+  EXPECT_THROW(
+      render_export(json::parse(R"({"error":{"code":"X","message":"y"}})"), ExportFormat::c),
+      std::invalid_argument);
+  json result = result_json_for(symmetric_test_K(), Eigen::Vector3d(1, 2, 3), 48.0, Units::gauss);
+  result["calibration"]["K"][1] = json::array({1, 2});
+  EXPECT_THROW(render_export(result, ExportFormat::ardupilot), std::invalid_argument);
+  result = result_json_for(symmetric_test_K(), Eigen::Vector3d(1, 2, 3), 48.0, Units::gauss);
+  result["calibration"]["field_radius"] = -1;
+  EXPECT_THROW(render_export(result, ExportFormat::px4), std::invalid_argument);
+  result["calibration"]["field_radius"] = "big";
+  EXPECT_THROW(render_export(result, ExportFormat::px4), std::invalid_argument);
+}
+
+TEST(Export, FormatNamesParse) {
+  for (ExportFormat f :
+       {ExportFormat::json, ExportFormat::c, ExportFormat::ardupilot, ExportFormat::px4}) {
+    EXPECT_EQ(parse_export_format(to_string(f)), f);
+  }
+  EXPECT_FALSE(parse_export_format("mavlink").has_value());
+}
+
+TEST(SymmetricSoftIron, IsThePrincipalRootOfKtK) {
+  const Eigen::Matrix3d K = upper_test_K();
+  const Eigen::Matrix3d S = symmetric_soft_iron(K);
+  // Round-off of a 3x3 eigen-decomposition of entries ~1e-3: far below 1e-12 of K's size.
+  constexpr double kRoundOff = 1e-12;
+  EXPECT_LE((S - S.transpose()).norm(), kRoundOff * K.norm());
+  EXPECT_LE((S * S - K.transpose() * K).norm(), kRoundOff * (K.transpose() * K).norm());
+  // A symmetric positive definite K is its own root.
+  EXPECT_LE((symmetric_soft_iron(symmetric_test_K()) - symmetric_test_K()).norm(),
+            kRoundOff * symmetric_test_K().norm());
+}
+
+}  // namespace
+}  // namespace magcal::report

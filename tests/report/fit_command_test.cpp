@@ -1,0 +1,306 @@
+// `magcal fit` as a user runs it: the real binary on real files (and stdin), exit status,
+// stdout and stderr.
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <numbers>
+#include <random>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+namespace {
+
+using nlohmann::json;
+namespace fs = std::filesystem;
+
+// Calibrated radius std of the public captures (issue 2: "about 0.021 and 0.013"); the
+// tolerance allows for the estimator's choices (outlier rule, refinement), not for a wrong fit:
+// the raw spread of these captures is 3.6 % and 1.3 % of the radius.
+constexpr double kBazhinRadiusStd = 0.021;
+constexpr double kCkExplorerRadiusStd = 0.013;
+constexpr double kRadiusStdTolerance = 0.003;
+// The calibrated radius is 1 by construction (no --field); allow the spread of a sphere fit.
+constexpr double kUnitRadiusTolerance = 0.01;
+
+struct RunResult {
+  int exit_status = -1;
+  std::string out;
+  std::string err;
+};
+
+std::string slurp(const fs::path& path) {
+  std::ifstream in(path);
+  std::stringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+std::string shell_quote(const std::string& text) {
+  std::string out = "'";
+  for (char c : text) {
+    if (c == '\'') {
+      out += "'\\''";
+    } else {
+      out += c;
+    }
+  }
+  return out + "'";
+}
+
+class FitCommand : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    std::string pattern = (fs::temp_directory_path() / "magcal-fit-test-XXXXXX").string();
+    ASSERT_NE(mkdtemp(pattern.data()), nullptr);
+    dir_ = pattern;
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  fs::path write_file(const std::string& name, const std::string& text) {
+    const fs::path path = dir_ / name;
+    std::ofstream(path) << text;
+    return path;
+  }
+
+  // Runs `magcal fit ARGS...` with stdin from `stdin_path`.
+  RunResult run(const std::vector<std::string>& args, const fs::path& stdin_path = "/dev/null") {
+    std::string command = shell_quote(MAGCAL_PATH) + " fit";
+    for (const std::string& arg : args) command += " " + shell_quote(arg);
+    const fs::path out = dir_ / "stdout.txt";
+    const fs::path err = dir_ / "stderr.txt";
+    command += " <" + shell_quote(stdin_path.string()) + " >" + shell_quote(out.string()) + " 2>" +
+               shell_quote(err.string());
+    const int status = std::system(command.c_str());
+    RunResult result;
+    result.exit_status = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    result.out = slurp(out);
+    result.err = slurp(err);
+    // Whatever happened, no output may carry a NaN or an Inf.
+    static const std::regex non_finite("(^|[^a-z])(nan|inf|infinity)([^a-z]|$)", std::regex::icase);
+    EXPECT_FALSE(std::regex_search(result.out, non_finite)) << result.out;
+    return result;
+  }
+
+  fs::path dir_;
+};
+
+const std::string kBazhin = std::string(MAGCAL_TESTDATA_DIR) + "/bazhin-ellipsoid/mag_out.txt";
+const std::string kCkExplorer =
+    std::string(MAGCAL_TESTDATA_DIR) + "/ck-explorer-accmag/acc_mag_log.csv";
+
+TEST_F(FitCommand, BazhinCaptureFitsGood) {
+  const RunResult r = run({kBazhin});
+  ASSERT_EQ(r.exit_status, 0) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j.at("quality").at("verdict"), "good") << j.at("quality").dump();
+  EXPECT_NEAR(j.at("verification").at("radius_std").get<double>(), kBazhinRadiusStd,
+              kRadiusStdTolerance);
+  EXPECT_NEAR(j.at("verification").at("radius").get<double>(), 1.0, kUnitRadiusTolerance);
+  EXPECT_EQ(j.at("samples").at("total"), 347);
+  EXPECT_EQ(j.at("samples").at("skipped_lines"), 0);
+  EXPECT_EQ(j.at("units"), "unknown");
+}
+
+TEST_F(FitCommand, CkExplorerCaptureFitsGoodByColumnNames) {
+  const RunResult r = run({"--columns", "mx,my,mz", "--units", "gauss", kCkExplorer});
+  ASSERT_EQ(r.exit_status, 0) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j.at("quality").at("verdict"), "good") << j.at("quality").dump();
+  EXPECT_NEAR(j.at("verification").at("radius_std").get<double>(), kCkExplorerRadiusStd,
+              kRadiusStdTolerance);
+  EXPECT_EQ(j.at("samples").at("total"), 12000);
+  EXPECT_EQ(j.at("units"), "gauss");
+  // The magnetometer columns, not the accelerometer's (|a| ~ 1 g): the field is ~0.31 gauss.
+  EXPECT_NEAR(j.at("calibration").at("field_radius").get<double>(), 0.31, 0.03);
+}
+
+TEST_F(FitCommand, StdinGivesTheSameResultAsTheFile) {
+  const RunResult from_file = run({kBazhin});
+  const RunResult from_stdin = run({"-"}, kBazhin);
+  ASSERT_EQ(from_stdin.exit_status, 0) << from_stdin.err;
+  EXPECT_EQ(from_stdin.out, from_file.out);
+}
+
+TEST_F(FitCommand, SameSeedSameOutput) {
+  const RunResult first = run({"--seed", "7", kBazhin});
+  const RunResult second = run({"--seed", "7", kBazhin});
+  ASSERT_EQ(first.exit_status, 0) << first.err;
+  EXPECT_EQ(first.out, second.out);
+}
+
+TEST_F(FitCommand, OptionsReachTheFit) {
+  const RunResult r = run({"--model", "full", "--form", "upper", "--field", "50", kBazhin});
+  ASSERT_EQ(r.exit_status, 0) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j.at("calibration").at("model"), "full");
+  EXPECT_EQ(j.at("calibration").at("form"), "upper");
+  const json& K = j.at("calibration").at("K");
+  EXPECT_EQ(K[1][0].get<double>(), 0.0);  // upper-triangular
+  EXPECT_EQ(K[2][0].get<double>(), 0.0);
+  EXPECT_EQ(K[2][1].get<double>(), 0.0);
+  EXPECT_NEAR(j.at("verification").at("radius").get<double>(), 50.0, 50 * kUnitRadiusTolerance);
+
+  const RunResult offset = run({"--model=offset", "--no-outlier-rejection", kBazhin});
+  ASSERT_EQ(offset.exit_status, 0) << offset.err;
+  const json jo = json::parse(offset.out);
+  EXPECT_EQ(jo.at("calibration").at("model"), "offset");
+  EXPECT_EQ(jo.at("samples").at("outliers"), 0);
+}
+
+TEST_F(FitCommand, EveryExportFormatIsPrinted) {
+  const RunResult c = run({"--format", "c", kBazhin});
+  ASSERT_EQ(c.exit_status, 0) << c.err;
+  EXPECT_NE(c.out.find("const float mag_K[3][3]"), std::string::npos) << c.out;
+  const RunResult ap =
+      run({"--format", "ardupilot", "--units", "gauss", "--columns", "4,5,6", kCkExplorer});
+  ASSERT_EQ(ap.exit_status, 0) << ap.err;
+  EXPECT_NE(ap.out.find("COMPASS_OFS_X,"), std::string::npos) << ap.out;
+  EXPECT_EQ(ap.out.find("WARNING"), std::string::npos) << ap.out;  // units are known
+  const RunResult px4 = run({"--format", "px4", kBazhin});
+  ASSERT_EQ(px4.exit_status, 0) << px4.err;
+  EXPECT_NE(px4.out.find("param set CAL_MAG0_XODIAG "), std::string::npos) << px4.out;
+  EXPECT_NE(px4.out.find("WARNING"), std::string::npos) << px4.out;  // units unknown
+}
+
+TEST_F(FitCommand, EmptyFileIsAnInputError) {
+  const RunResult r = run({write_file("empty.txt", "").string()});
+  EXPECT_EQ(r.exit_status, 2);
+  EXPECT_NE(r.err.find("no samples"), std::string::npos) << r.err;
+  EXPECT_TRUE(r.out.empty()) << r.out;
+}
+
+TEST_F(FitCommand, ThreeSamplesAreRefusedWithTheRefusalJsonAndAMessage) {
+  const RunResult r = run({write_file("three.txt", "1 2 3\n4 5 6\n7 8 10\n").string()});
+  EXPECT_EQ(r.exit_status, 1);
+  const json j = json::parse(r.out);
+  ASSERT_TRUE(j.contains("error")) << r.out;
+  EXPECT_TRUE(j.at("error").at("code").is_string());
+  EXPECT_FALSE(j.at("error").at("message").get<std::string>().empty());
+  EXPECT_NE(r.err.find("cannot calibrate"), std::string::npos) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;  // one line
+}
+
+std::string bazhin_with(const std::string& extra_lines) {
+  std::ifstream in(kBazhin);
+  std::string text, line;
+  int n = 0;
+  while (std::getline(in, line)) {
+    text += line + "\n";
+    if (++n == 16) text += extra_lines;  // so the bad line is line 17
+  }
+  return text;
+}
+
+TEST_F(FitCommand, JunkLineIsNamedByLineAndField) {
+  const RunResult r = run({write_file("junk.txt", bazhin_with("-163 abc 1\n")).string()});
+  EXPECT_EQ(r.exit_status, 2);
+  EXPECT_NE(r.err.find("line 17: field 2 'abc' is not a number"), std::string::npos) << r.err;
+  EXPECT_TRUE(r.out.empty()) << r.out;
+}
+
+TEST_F(FitCommand, NanLineIsNamed) {
+  const RunResult r = run({write_file("nan.txt", bazhin_with("-163 64 NaN\n")).string()});
+  EXPECT_EQ(r.exit_status, 2);
+  EXPECT_NE(r.err.find("line 17: field 3 'NaN' is not a finite number"), std::string::npos)
+      << r.err;
+}
+
+TEST_F(FitCommand, SkipBadSkipsAndCounts) {
+  const fs::path path = write_file("bad.txt", bazhin_with("-163 abc 1\nnan 1 2\n1 2\n"));
+  const RunResult r = run({"--skip-bad", path.string()});
+  ASSERT_EQ(r.exit_status, 0) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j.at("samples").at("skipped_lines"), 3);
+  EXPECT_EQ(j.at("samples").at("total"), 347);
+}
+
+TEST_F(FitCommand, UnknownColumnNameListsTheHeader) {
+  const RunResult r = run({"--columns", "mx,my,bz", kCkExplorer});
+  EXPECT_EQ(r.exit_status, 2);
+  EXPECT_NE(r.err.find("no column named 'bz'"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("'mx', 'my', 'mz'"), std::string::npos) << r.err;
+}
+
+TEST_F(FitCommand, MissingFileIsNamed) {
+  const RunResult r = run({(dir_ / "nope.txt").string()});
+  EXPECT_EQ(r.exit_status, 2);
+  EXPECT_NE(r.err.find("nope.txt"), std::string::npos) << r.err;
+}
+
+TEST_F(FitCommand, UsageErrorsNameTheProblem) {
+  struct UsageCase {
+    std::vector<std::string> args;
+    const char* message_part;
+  };
+  const std::vector<UsageCase> cases = {
+      {{"--frobnicate", kBazhin}, "unknown option '--frobnicate'"},
+      {{kBazhin, "--model"}, "--model needs a value"},
+      {{"--model", "quadric", kBazhin}, "--model 'quadric' is not one of"},
+      {{"--form", "lower", kBazhin}, "--form 'lower'"},
+      {{"--field", "abc", kBazhin}, "--field 'abc' is not a positive number"},
+      {{"--field", "-3", kBazhin}, "--field '-3' is not a positive number"},
+      {{"--field", "nan", kBazhin}, "is not a positive number"},
+      {{"--seed", "1.5", kBazhin}, "--seed '1.5'"},
+      {{"--format", "xml", kBazhin}, "--format 'xml'"},
+      {{"--units", "tesla", kBazhin}, "--units 'tesla'"},
+      {{"--columns", "1,2", kBazhin}, "needs exactly three columns"},
+      {{"--skip-bad=yes", kBazhin}, "--skip-bad takes no value"},
+      {{}, "no input file"},
+      {{kBazhin, kBazhin}, "more than one input file"},
+  };
+  for (const UsageCase& c : cases) {
+    SCOPED_TRACE(c.message_part);
+    const RunResult r = run(c.args);
+    EXPECT_EQ(r.exit_status, 2);
+    EXPECT_NE(r.err.find(c.message_part), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("--help"), std::string::npos) << r.err;
+    EXPECT_TRUE(r.out.empty());
+  }
+}
+
+TEST_F(FitCommand, HelpDescribesEveryOption) {
+  const RunResult r = run({"--help"});
+  EXPECT_EQ(r.exit_status, 0);
+  for (const char* option : {"--model", "--form", "--field", "--columns", "--skip-bad", "--format",
+                             "--units", "--seed", "--no-outlier-rejection", "FILE|-"}) {
+    EXPECT_NE(r.out.find(option), std::string::npos) << option;
+  }
+}
+
+// A wind vane: the sensor turns about its z axis only, so the samples trace one circle of the
+// ellipsoid and say nothing about the third axis.
+TEST_F(FitCommand, WindVaneCaptureIsPoorOrRefused) {
+  std::mt19937_64 rng(42);
+  std::normal_distribution<double> noise(0.0, 2.0);  // counts
+  const double radius = 230, inclination = 1.1;      // counts, rad (about 63 degrees)
+  std::ostringstream text;
+  for (int i = 0; i < 2000; ++i) {
+    const double heading = 2 * std::numbers::pi * i / 2000.0;
+    const double x = radius * std::cos(inclination) * std::cos(heading);
+    const double y = radius * std::cos(inclination) * std::sin(heading);
+    const double z = radius * std::sin(inclination);
+    // Soft iron and hard iron as on a real board.
+    text << (1.05 * x + 0.02 * y - 60 + noise(rng)) << ' ' << (0.97 * y - 200 + noise(rng)) << ' '
+         << (1.1 * z - 40 + noise(rng)) << '\n';
+  }
+  const RunResult r = run({write_file("vane.txt", text.str()).string()});
+  if (r.exit_status == 1) {
+    EXPECT_TRUE(json::parse(r.out).contains("error")) << r.out;
+    return;
+  }
+  ASSERT_EQ(r.exit_status, 0) << r.err;
+  EXPECT_EQ(json::parse(r.out).at("quality").at("verdict"), "poor") << r.out;
+}
+
+}  // namespace
