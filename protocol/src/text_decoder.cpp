@@ -74,6 +74,15 @@ bool same_prefix(std::string_view a, std::string_view b) {
   return true;
 }
 
+// Unit words a sketch may print after the numbers ("X: 1 Y: 2 Z: 3 uT"); ignored.
+bool is_unit_word(std::string_view word) {
+  for (std::string_view unit :
+       {"uT", "ut", "nT", "mG", "mGa", "G", "Ga", "gauss", "Gauss", "counts", "LSB"}) {
+    if (word == unit) return true;
+  }
+  return false;
+}
+
 bool is_separator(char c) {
   return c == ' ' || c == '\t' || c == ',' || c == ';' || c == '|' || c == '(' || c == ')' ||
          c == '[' || c == ']';
@@ -83,7 +92,7 @@ bool is_separator(char c) {
 //   line  := [label (':'|'=')] item item item {word}
 //   item  := [axis (':'|'='|nothing)] number
 // where every item has an axis label (x, y, z once each, same prefix: "mx my mz") or none does,
-// and trailing words are units ("uT") that are ignored.
+// and trailing words are units (is_unit_word: "uT", "mG", ...) that are ignored.
 bool parse_ascii_line(std::string_view line, double xyz[3]) {
   struct Item {
     std::string_view label;
@@ -113,7 +122,7 @@ bool parse_ascii_line(std::string_view line, double xyz[3]) {
       const bool has_colon = i < line.size() && (line[i] == ':' || line[i] == '=');
       if (has_colon) ++i;
       if (count == 3) {  // after the three numbers only unit words may follow
-        if (has_colon) return false;
+        if (has_colon || !is_unit_word(word)) return false;
         trailing_words = true;
         continue;
       }
@@ -130,14 +139,12 @@ bool parse_ascii_line(std::string_view line, double xyz[3]) {
     double value = 0;
     const std::size_t used = parse_number(line.substr(i), value);
     if (used == 0) return false;
-    // A number glued to letters ("12abc") is not a number.
+    // A number glued to letters ("12abc") is not a number, except for a unit glued to the
+    // last one ("300uT"), which the word branch above checks next.
     i += used;
-    if (i < line.size() && (std::isalpha(static_cast<unsigned char>(line[i])) || line[i] == '_') &&
-        count == 2) {
-      // "300uT": allow a unit glued to the last number.
-    } else if (i < line.size() && !is_separator(line[i])) {
-      return false;
-    }
+    const bool glued_letter =
+        i < line.size() && (std::isalpha(static_cast<unsigned char>(line[i])) || line[i] == '_');
+    if (i < line.size() && !is_separator(line[i]) && !(glued_letter && count == 2)) return false;
     if (count == 3) return false;  // a fourth number
     items[count++] = Item{pending_label, value};
     pending_label = {};

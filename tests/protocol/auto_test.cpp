@@ -1,0 +1,76 @@
+// `auto`: detects the format from the stream, independently of chunking.
+#include <gtest/gtest.h>
+
+#include "decode_helpers.hpp"
+#include "magcal/protocol/frame.h"
+
+namespace magcal::protocol::testing {
+namespace {
+
+DecoderOptions options_for(Format format) {
+  DecoderOptions o;
+  o.format = format;
+  return o;
+}
+
+Bytes binary_stream() {
+  Bytes stream = bytes_of("bridge v1 booting\r\n");  // a text banner before the frames
+  for (std::uint16_t i = 0; i < 50; ++i) {
+    std::uint8_t registers[6];
+    magcal_pack_registers(registers, MAGCAL_CHIP_HMC5883L, static_cast<std::int16_t>(i), -1, 2);
+    std::uint8_t frame[MAGCAL_FRAME_SIZE];
+    magcal_frame_encode(frame, i, MAGCAL_CHIP_HMC5883L, 1, registers);
+    stream.insert(stream.end(), frame, frame + MAGCAL_FRAME_SIZE);
+  }
+  return stream;
+}
+
+TEST(AutoDecoder, DetectsEachFormatAndDecodesLikeTheExplicitDecoder) {
+  const std::vector<std::pair<Format, Bytes>> streams = {
+      {Format::binary, binary_stream()},
+      {Format::ascii, bytes_of("hello\r\nX: 1 Y: 2 Z: 3\r\n4,5,6\r\n")},
+      {Format::motioncal,
+       bytes_of("Uni:1,2,3,4,5,6,7,8,9\r\nRaw:0,0,0,0,0,0,7,8,9\r\nRaw:0,0,0,0,0,0,1,2,3\r\n")},
+  };
+  for (const auto& [format, stream] : streams) {
+    SCOPED_TRACE(to_string(format));
+    const Decoded explicit_decode = decode(options_for(format), stream);
+    ASSERT_FALSE(explicit_decode.samples.empty());
+    for (std::size_t chunk : {0u, 1u, 3u, 16u, 1000u}) {
+      const Decoded detected = decode(options_for(Format::automatic), stream, chunk);
+      EXPECT_EQ(detected.format, format);
+      EXPECT_TRUE(same_samples(detected.samples, explicit_decode.samples));
+      EXPECT_TRUE(same_counters(detected.counters, explicit_decode.counters));
+    }
+  }
+}
+
+TEST(AutoDecoder, UndecidedUntilASampleArrives) {
+  auto decoder = make_decoder(options_for(Format::automatic));
+  std::vector<Sample> out;
+  const Bytes noise = bytes_of("no numbers here\n\xA5\x5A\x01 junk\n");
+  decoder->feed(noise.data(), noise.size(), out);
+  EXPECT_EQ(decoder->format(), Format::automatic);
+  EXPECT_EQ(decoder->counters().bytes_in, noise.size());
+  EXPECT_GT(decoder->counters().bad_lines, 0u);
+  const Bytes line = bytes_of("1 2 3\n");
+  decoder->feed(line.data(), line.size(), out);
+  EXPECT_EQ(decoder->format(), Format::ascii);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_EQ(decoder->counters().bytes_in, noise.size() + line.size());
+}
+
+TEST(FormatNames, RoundTrip) {
+  for (Format f : {Format::binary, Format::ascii, Format::motioncal, Format::automatic}) {
+    EXPECT_EQ(parse_format(to_string(f)), f);
+  }
+  EXPECT_EQ(parse_format("automatic"), Format::automatic);
+  EXPECT_FALSE(parse_format("nmea"));
+  for (Chip c : {Chip::hmc5883l, Chip::qmc5883l}) EXPECT_EQ(parse_chip(to_string(c)), c);
+  EXPECT_FALSE(parse_chip("lsm303"));
+  for (Units u : {Units::counts, Units::microtesla}) EXPECT_EQ(parse_units(to_string(u)), u);
+  EXPECT_FALSE(parse_units("gauss"));
+}
+
+}  // namespace
+}  // namespace magcal::protocol::testing

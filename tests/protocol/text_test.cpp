@@ -1,0 +1,211 @@
+// The `ascii` and `motioncal` decoders: golden lines, line ends, units, chunking.
+#include <gtest/gtest.h>
+
+#include <optional>
+
+#include "decode_helpers.hpp"
+
+namespace magcal::protocol::testing {
+namespace {
+
+DecoderOptions text_options(Format format, Units units = Units::counts,
+                            Chip chip = Chip::hmc5883l) {
+  DecoderOptions o;
+  o.format = format;
+  o.units = units;
+  o.chip = chip;
+  return o;
+}
+
+struct LineCase {
+  const char* line;                             // without its line end
+  std::optional<std::array<double, 3>> sample;  // nullopt: a bad line
+};
+
+TEST(AsciiDecoder, GoldenLines) {
+  const std::vector<LineCase> cases = {
+      {"12,-5,300", {{12, -5, 300}}},
+      {"12 -5 300", {{12, -5, 300}}},
+      {"12, -5, 300", {{12, -5, 300}}},
+      {"12\t-5\t300", {{12, -5, 300}}},
+      {"12;-5;300", {{12, -5, 300}}},
+      {"  12 -5 300  ", {{12, -5, 300}}},
+      {"x=12 y=-5 z=300", {{12, -5, 300}}},
+      {"x=12, y=-5, z=300", {{12, -5, 300}}},
+      {"X:12 Y:-5 Z:300", {{12, -5, 300}}},
+      {"X: 12  Y: -5  Z: 300  uT", {{12, -5, 300}}},
+      {"mx=1 my=2 mz=3", {{1, 2, 3}}},
+      {"magX: 1, magY: 2, magZ: 3", {{1, 2, 3}}},
+      {"z=3 x=1 y=2", {{1, 2, 3}}},
+      {"mag: 12, -5, 300", {{12, -5, 300}}},
+      {"Mag 12 -5 300", {{12, -5, 300}}},
+      {"mag: x=12 y=-5 z=300", {{12, -5, 300}}},
+      {"1.5,-2.25,3e2", {{1.5, -2.25, 300}}},
+      {"+1.5 -.5 0.", {{1.5, -0.5, 0}}},
+      {"(12, -5, 300)", {{12, -5, 300}}},
+      {"12 -5 300uT", {{12, -5, 300}}},
+      // bad lines
+      {"12,-5", std::nullopt},
+      {"12,-5,300,7", std::nullopt},
+      {"a,b,c", std::nullopt},
+      {"x=1 x=2 z=3", std::nullopt},
+      {"x=1 y=2 3", std::nullopt},
+      {"x=1 2 3", std::nullopt},
+      {"1 foo 2 3", std::nullopt},
+      {"12,-5,3OO", std::nullopt},
+      {"12abc,-5,300", std::nullopt},
+      {"nan,1,2", std::nullopt},
+      {"inf 1 2", std::nullopt},
+      {"1e999,1,2", std::nullopt},
+      {"1,2,3 uT 4", std::nullopt},
+      {"12-5 300", std::nullopt},
+      {"= 1 2 3", std::nullopt},
+      {"Raw:1,2,3,4,5,6,7,8,9", std::nullopt},
+      {"12,-5,300\x01", std::nullopt},
+      {"12,-5,\xC2\xB5", std::nullopt},
+  };
+  for (const LineCase& c : cases) {
+    SCOPED_TRACE(c.line);
+    const Decoded d = decode(text_options(Format::ascii), bytes_of(std::string(c.line) + "\n"));
+    if (c.sample) {
+      ASSERT_EQ(d.samples.size(), 1u);
+      EXPECT_DOUBLE_EQ(d.samples[0].x, (*c.sample)[0]);
+      EXPECT_DOUBLE_EQ(d.samples[0].y, (*c.sample)[1]);
+      EXPECT_DOUBLE_EQ(d.samples[0].z, (*c.sample)[2]);
+      EXPECT_FALSE(d.samples[0].sequence.has_value());
+      EXPECT_EQ(d.counters.bad_lines, 0u);
+    } else {
+      EXPECT_EQ(d.samples.size(), 0u);
+      EXPECT_EQ(d.counters.bad_lines, 1u);
+      EXPECT_EQ(d.counters.bytes_discarded, std::string(c.line).size());
+    }
+  }
+}
+
+TEST(AsciiDecoder, LineEndsCrLfAndCrlfAreAllLines) {
+  for (const char* end : {"\n", "\r", "\r\n"}) {
+    SCOPED_TRACE(end);
+    std::string text;
+    for (int i = 0; i < 3; ++i) text += std::to_string(i) + ",2,3" + end;
+    const Decoded d = decode(text_options(Format::ascii), bytes_of(text));
+    ASSERT_EQ(d.samples.size(), 3u);
+    EXPECT_EQ(d.samples[2].x, 2);
+    EXPECT_EQ(d.counters.bad_lines, 0u);
+  }
+  // A last line without its end is not a sample yet.
+  EXPECT_EQ(decode(text_options(Format::ascii), bytes_of("1,2,3\n4,5,6")).samples.size(), 1u);
+}
+
+TEST(AsciiDecoder, OverflowValueOfTheChipIsDropped) {
+  const Decoded hmc = decode(text_options(Format::ascii), bytes_of("-4096,1,2\n1,2,3\n"));
+  EXPECT_EQ(hmc.samples.size(), 1u);
+  EXPECT_EQ(hmc.counters.overflow, 1u);
+  const Decoded qmc = decode(text_options(Format::ascii, Units::counts, Chip::qmc5883l),
+                             bytes_of("-4096,1,2\n1,32767,3\n"));
+  EXPECT_EQ(qmc.samples.size(), 1u);
+  EXPECT_EQ(qmc.counters.overflow, 1u);
+}
+
+TEST(AsciiDecoder, LineOfExactlyTheLimitIsKeptOneMoreIsNot) {
+  std::string line = "1,2,3";
+  line += std::string(kMaxLineBytes - line.size() - 2, ' ') + "uT";
+  ASSERT_EQ(line.size(), kMaxLineBytes);
+  EXPECT_EQ(decode(text_options(Format::ascii), bytes_of(line + "\n")).samples.size(), 1u);
+  const Decoded longer = decode(text_options(Format::ascii), bytes_of(line + " \n1,2,3\n"));
+  EXPECT_EQ(longer.samples.size(), 1u);
+  EXPECT_EQ(longer.counters.bad_lines, 1u);
+}
+
+TEST(MotionCalDecoder, GoldenLines) {
+  const std::vector<LineCase> cases = {
+      {"Raw:1,2,3,4,5,6,-100,200,-300", {{-100, 200, -300}}},
+      {"Raw:-8,8192,0,0,-16,3,452,-17,1999", {{452, -17, 1999}}},
+      {"Raw: 1, 2, 3, 4, 5, 6, 7, 8, 9", {{7, 8, 9}}},
+      {"Raw:1,2,3", std::nullopt},
+      {"Raw:1,2,3,4,5,6,7,8,9,10", std::nullopt},
+      {"Raw:1,2,3,4,5,6,7,8,", std::nullopt},
+      {"Raw:1,2,3,4,5,6,7.5,8,9", std::nullopt},
+      {"Raw:1,2,3,4,5,6,7,8,+-9", std::nullopt},
+      {"raw:1,2,3,4,5,6,7,8,9", std::nullopt},
+      {"1,2,3", std::nullopt},
+  };
+  for (const LineCase& c : cases) {
+    SCOPED_TRACE(c.line);
+    const Decoded d =
+        decode(text_options(Format::motioncal), bytes_of(std::string(c.line) + "\r\n"));
+    if (c.sample) {
+      ASSERT_EQ(d.samples.size(), 1u);
+      EXPECT_EQ(d.samples[0].x, (*c.sample)[0]);
+      EXPECT_EQ(d.samples[0].y, (*c.sample)[1]);
+      EXPECT_EQ(d.samples[0].z, (*c.sample)[2]);
+    } else {
+      EXPECT_EQ(d.samples.size(), 0u);
+      EXPECT_EQ(d.counters.bad_lines, 1u);
+    }
+  }
+}
+
+TEST(MotionCalDecoder, UniAndCalLinesAreIgnoredNotBad) {
+  const Decoded d = decode(text_options(Format::motioncal),
+                           bytes_of("Uni:0.01,-0.02,9.81,0.00,0.00,0.00,45.20,-1.70,19.99\r\n"
+                                    "Cal1:0,0,0,0,0,0,0,0,0,0\r\n"
+                                    "Raw:0,0,8192,0,0,0,452,-17,1999\r\n"));
+  ASSERT_EQ(d.samples.size(), 1u);
+  EXPECT_EQ(d.counters.bad_lines, 0u);
+  EXPECT_EQ(d.counters.lines_ignored, 2u + 3u);  // two lines and three LFs of CRLFs
+}
+
+TEST(MotionCalDecoder, FieldsAreTenthsOfMicrotesla) {
+  // MotionCal sketches print int(uT * 10).
+  const Decoded d = decode(text_options(Format::motioncal, Units::microtesla),
+                           bytes_of("Raw:0,0,8192,0,0,0,452,-17,1999\n"));
+  ASSERT_EQ(d.samples.size(), 1u);
+  EXPECT_DOUBLE_EQ(d.samples[0].x, 45.2);
+  EXPECT_DOUBLE_EQ(d.samples[0].y, -1.7);
+  EXPECT_DOUBLE_EQ(d.samples[0].z, 199.9);
+}
+
+TEST(TextDecoders, ChunkingDoesNotChangeTheResult) {
+  std::string ascii, motioncal;
+  for (int i = 0; i < 400; ++i) {
+    ascii +=
+        "X:" + std::to_string(i) + " Y:-5 Z:" + std::to_string(3 * i) + (i % 2 ? "\r\n" : "\n");
+    motioncal += "Raw:0,0,8192,0,0,0," + std::to_string(i) + ",1,-" + std::to_string(i) + "\r\n";
+    if (i % 17 == 0) {
+      ascii += "garbage \xFF line\n" + std::string(300, '9') + "\n";
+      motioncal += "Uni:1,2\r\n" + std::string(700, 'R') + "\r\n";
+    }
+  }
+  for (auto [format, text] : {std::pair{Format::ascii, ascii}, {Format::motioncal, motioncal}}) {
+    SCOPED_TRACE(to_string(format));
+    const Bytes stream = bytes_of(text);
+    const Decoded whole = decode(text_options(format), stream);
+    EXPECT_EQ(whole.samples.size(), 400u);
+    EXPECT_GT(whole.counters.bad_lines, 0u);
+    const Decoded bytewise = decode(text_options(format), stream, 1);
+    EXPECT_TRUE(same_samples(whole.samples, bytewise.samples));
+    EXPECT_TRUE(same_counters(whole.counters, bytewise.counters));
+    for (std::uint64_t seed = 0; seed < 5; ++seed) {
+      const Decoded chunked = decode_random_chunks(text_options(format), stream, seed, 300);
+      EXPECT_TRUE(same_samples(whole.samples, chunked.samples));
+      EXPECT_TRUE(same_counters(whole.counters, chunked.counters));
+    }
+  }
+}
+
+TEST(TextDecoders, LineSplitAtEveryOffsetDecodes) {
+  const Bytes stream = bytes_of("x=1.25 y=-2 z=3\r\nRaw:0,0,0,0,0,0,4,5,6\r\n7 8 9\n");
+  for (std::size_t split = 0; split <= stream.size(); ++split) {
+    auto decoder = make_decoder(text_options(Format::ascii));
+    std::vector<Sample> out;
+    decoder->feed(stream.data(), split, out);
+    decoder->feed(stream.data() + split, stream.size() - split, out);
+    ASSERT_EQ(out.size(), 2u) << split;
+    EXPECT_EQ(out[0].x, 1.25);
+    EXPECT_EQ(out[1].z, 9);
+    EXPECT_EQ(decoder->counters().bad_lines, 1u);
+  }
+}
+
+}  // namespace
+}  // namespace magcal::protocol::testing
