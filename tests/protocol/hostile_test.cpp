@@ -2,38 +2,12 @@
 // endless lines. No bogus samples, bounded memory, and decoding resumes right after.
 #include <gtest/gtest.h>
 
-#include <atomic>
-#include <cstdlib>
 #include <memory>
-#include <new>
 #include <random>
 
+#include "alloc_counter.hpp"
 #include "decode_helpers.hpp"
 #include "magcal/protocol/frame.h"
-
-// Counts the bytes allocated through operator new, so a test can see whether a decoder's memory
-// grows with its input.
-namespace {
-std::atomic<std::size_t> g_live_bytes{0};
-}  // namespace
-
-void* operator new(std::size_t size) {
-  // A header in front of each block remembers its size for operator delete.
-  void* block = std::malloc(size + alignof(std::max_align_t));
-  if (block == nullptr) throw std::bad_alloc();
-  *static_cast<std::size_t*>(block) = size;
-  g_live_bytes += size;
-  return static_cast<char*>(block) + alignof(std::max_align_t);
-}
-void operator delete(void* p) noexcept {
-  if (p == nullptr) return;
-  void* block = static_cast<char*>(p) - alignof(std::max_align_t);
-  g_live_bytes -= *static_cast<std::size_t*>(block);
-  std::free(block);
-}
-void operator delete(void* p, std::size_t) noexcept {
-  operator delete(p);
-}
 
 namespace magcal::protocol::testing {
 namespace {
@@ -78,11 +52,11 @@ Bytes good_tail(Format format) {
 
 TEST(Hostile, AllocationCounterSeesAllocations) {
   // The memory tests below are only as good as this counter.
-  const std::size_t before = g_live_bytes.load();
+  const std::size_t before = live_heap_bytes();
   auto grown = std::make_unique<std::vector<char>>(100000);
-  EXPECT_GE(g_live_bytes.load() - before, 100000u);
+  EXPECT_GE(live_heap_bytes() - before, 100000u);
   grown.reset();
-  EXPECT_EQ(g_live_bytes.load(), before);
+  EXPECT_EQ(live_heap_bytes(), before);
 }
 
 TEST(Hostile, OneMegabyteOfRandomBytesYieldsNoSample) {
@@ -181,11 +155,11 @@ TEST(Hostile, EndlessLineIsOneBadLineAndMemoryStaysBounded) {
     std::vector<Sample> out;
     out.reserve(16);
     const Bytes digits(64 * 1024, '7');
-    const std::size_t before = g_live_bytes.load();
+    const std::size_t before = live_heap_bytes();
     std::size_t peak = 0;
     for (int i = 0; i < 64; ++i) {  // 4 MB with no line end
       decoder->feed(digits.data(), digits.size(), out);
-      peak = std::max(peak, g_live_bytes.load() - before);
+      peak = std::max(peak, live_heap_bytes() - before);
     }
     // The decoders hold at most one line (kMaxLineBytes) plus fixed state: nothing grows.
     EXPECT_LT(peak, 4096u);
@@ -205,9 +179,9 @@ TEST(Hostile, BinaryDecoderMemoryDoesNotGrowWithInput) {
   std::vector<Sample> out;
   out.reserve(16);
   const Bytes noise = random_bytes(1 << 20, 3);
-  const std::size_t before = g_live_bytes.load();
+  const std::size_t before = live_heap_bytes();
   for (int i = 0; i < 8; ++i) decoder->feed(noise.data(), noise.size(), out);
-  EXPECT_LT(g_live_bytes.load() - before, 1024u);
+  EXPECT_LT(live_heap_bytes() - before, 1024u);
 }
 
 }  // namespace
