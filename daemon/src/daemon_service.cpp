@@ -1,0 +1,265 @@
+#include "daemon_service.hpp"
+
+#include <cmath>
+#include <sstream>
+
+#include "magcal/fit/fit.hpp"
+#include "magcal/report/report.hpp"
+#include "storage.hpp"
+
+namespace magcal::daemon {
+
+using nlohmann::json;
+using web::error_reply;
+using web::Reply;
+
+namespace {
+
+Reply json_reply(int status, json body) {
+  Reply reply;
+  reply.status = status;
+  reply.body = std::move(body);
+  return reply;
+}
+
+// Rejects keys the endpoint does not know: a typo must not silently mean "default".
+std::optional<Reply> unknown_key(const json& body, std::initializer_list<const char*> known) {
+  for (const auto& [key, value] : body.items()) {
+    bool found = false;
+    for (const char* name : known) found = found || key == name;
+    if (!found) return error_reply(400, "BAD_REQUEST", "unknown field '" + key + "'");
+  }
+  return std::nullopt;
+}
+
+bool positive_finite(const json& value) {
+  return value.is_number() && std::isfinite(value.get<double>()) && value.get<double>() > 0;
+}
+
+}  // namespace
+
+DaemonService::DaemonService(SessionStore& store, const DeviceReader& device, bool auth_required)
+    : store_(store),
+      device_(device),
+      auth_required_(auth_required),
+      started_(std::chrono::steady_clock::now()) {}
+
+Reply DaemonService::start_session(const json& body) {
+  StartRequest request;
+  if (!body.is_null()) {
+    if (!body.is_object()) return error_reply(400, "BAD_REQUEST", "the body must be a JSON object");
+    if (auto error =
+            unknown_key(body, {"label", "max_samples", "duration_s", "auto_stop_coverage"}))
+      return *error;
+    if (body.contains("label") && !body["label"].is_null()) {
+      if (!body["label"].is_string() || body["label"].get<std::string>().size() > 200)
+        return error_reply(400, "BAD_REQUEST", "label must be a string of at most 200 characters");
+      request.label = body["label"].get<std::string>();
+    }
+    if (body.contains("max_samples") && !body["max_samples"].is_null()) {
+      const json& value = body["max_samples"];
+      if (!value.is_number_unsigned() || value.get<std::uint64_t>() == 0 ||
+          value.get<std::uint64_t>() > 100'000'000)
+        return error_reply(400, "BAD_REQUEST",
+                           "max_samples must be an integer from 1 to 100000000");
+      request.max_samples = value.get<std::uint64_t>();
+    }
+    if (body.contains("duration_s") && !body["duration_s"].is_null()) {
+      const json& value = body["duration_s"];
+      if (!positive_finite(value) || value.get<double>() > 7 * 86400)
+        return error_reply(400, "BAD_REQUEST",
+                           "duration_s must be a number of seconds in (0, 604800]");
+      request.duration_s = value.get<double>();
+    }
+    if (body.contains("auto_stop_coverage") && !body["auto_stop_coverage"].is_null()) {
+      const json& value = body["auto_stop_coverage"];
+      if (!positive_finite(value) || value.get<double>() > 1)
+        return error_reply(400, "BAD_REQUEST", "auto_stop_coverage must be a fraction in (0, 1]");
+      request.auto_stop_coverage = value.get<double>();
+    }
+  }
+  auto session = store_.start(request);
+  if (!session) {
+    const json current = store_.current_session_json();
+    return error_reply(409, "ALREADY_COLLECTING",
+                       "session " + (current.is_object() ? current["id"].get<std::string>() : "?") +
+                           " is collecting; POST /stop first");
+  }
+  return json_reply(201, std::move(*session));
+}
+
+Reply DaemonService::stop_session() {
+  auto session = store_.stop();
+  if (!session) return error_reply(409, "NOT_COLLECTING", "no session is collecting");
+  return json_reply(200, std::move(*session));
+}
+
+Reply DaemonService::fit(const json& body) {
+  fit::FitOptions options;
+  options.units = fit::FitOptions::Units::counts;  // the decoder hands on raw register counts
+  if (!body.is_null()) {
+    if (!body.is_object()) return error_reply(400, "BAD_REQUEST", "the body must be a JSON object");
+    if (auto error = unknown_key(body, {"model", "form", "field"})) return *error;
+    if (body.contains("model") && !body["model"].is_null()) {
+      const auto model = body["model"].is_string()
+                             ? fit::parse_model(body["model"].get<std::string>())
+                             : std::nullopt;
+      if (!model)
+        return error_reply(400, "BAD_REQUEST", "model must be auto, offset, diagonal or full");
+      options.model = *model;
+    }
+    if (body.contains("form") && !body["form"].is_null()) {
+      const auto form = body["form"].is_string() ? fit::parse_form(body["form"].get<std::string>())
+                                                 : std::nullopt;
+      if (!form) return error_reply(400, "BAD_REQUEST", "form must be symmetric or upper");
+      options.form = *form;
+    }
+    if (body.contains("field") && !body["field"].is_null()) {
+      if (!positive_finite(body["field"]))
+        return error_reply(400, "BAD_REQUEST", "field must be a positive number");
+      options.field = body["field"].get<double>();
+    }
+  }
+  auto snapshot = store_.snapshot();
+  if (!snapshot)
+    return error_reply(409, "NO_SESSION", "there is no session to fit; POST /start first");
+  const fit::FitOutcome outcome = fit::fit_calibration(snapshot->samples, options);
+  if (!outcome.ok()) return json_reply(422, report::refusal_to_json(*outcome.refusal));
+  json result = report::result_to_json(*outcome.result);
+  store_.store_result(snapshot->session_id, result, fit::to_string(outcome.result->verdict));
+  return json_reply(200, std::move(result));
+}
+
+Reply export_reply(const json& result, const std::optional<std::string>& format) {
+  if (!format) return json_reply(200, result);
+  const auto export_format = report::parse_export_format(*format);
+  if (!export_format)
+    return error_reply(400, "BAD_FORMAT", "format must be json, c, ardupilot or px4");
+  if (*export_format == report::ExportFormat::json) return json_reply(200, result);
+  Reply reply;
+  reply.text = report::render_export(result, *export_format);
+  reply.content_type = *export_format == report::ExportFormat::c ? "text/x-c; charset=utf-8"
+                                                                 : "text/plain; charset=utf-8";
+  return reply;
+}
+
+Reply DaemonService::result(const std::optional<std::string>& format) {
+  const auto latest = store_.latest_result();
+  if (!latest) return error_reply(404, "NO_RESULT", "no fit yet; POST /fit first");
+  return export_reply(*latest, format);
+}
+
+json DaemonService::status() {
+  const DeviceStatus device = device_.status();
+  const auto& c = device.counters;
+  const double uptime =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
+  return {
+      {"state", store_.state()},
+      {"version", MAGCAL_VERSION},
+      {"uptime_s", std::round(uptime * 10) / 10},
+      {"device",
+       {{"path", device.path},
+        {"connected", device.connected},
+        {"format", device.format},
+        {"chip", device.chip},
+        {"last_frame_age_s", device.last_frame_age_s
+                                 ? json(std::round(*device.last_frame_age_s * 1000) / 1000)
+                                 : json(nullptr)},
+        {"stale", device.stale},
+        {"reconnects", device.reconnects},
+        {"error", device.error ? json(*device.error) : json(nullptr)}}},
+      {"session", store_.current_session_json()},
+      {"counters",
+       {{"bytes_in", c.bytes_in},
+        {"frames_ok", c.frames_ok},
+        {"bad_crc", c.bad_crc},
+        {"bad_header", c.bad_header},
+        {"bytes_discarded", c.bytes_discarded},
+        {"sequence_gaps", c.sequence_gaps},
+        {"overflow", c.overflow},
+        {"bad_lines", c.bad_lines}}},
+      {"storage", store_.storage_json()},
+      {"latest_result", store_.latest_result_summary()},
+      {"auth_required", auth_required_},
+  };
+}
+
+Reply DaemonService::samples() {
+  const auto snapshot = store_.snapshot();
+  if (!snapshot) return error_reply(404, "NO_SESSION", "there is no session yet");
+  std::string csv = storage::kSamplesHeader;
+  csv.reserve(csv.size() + snapshot->samples.size() * 24);
+  for (const auto& sample : snapshot->samples) storage::append_sample_line(csv, sample);
+  Reply reply;
+  reply.text = std::move(csv);
+  reply.content_type = "text/csv; charset=utf-8";
+  return reply;
+}
+
+Reply DaemonService::sessions() {
+  return json_reply(200, store_.sessions_json());
+}
+
+Reply DaemonService::session(const std::string& id) {
+  auto session = store_.session_json(id);
+  if (!session) return error_reply(404, "NO_SUCH_SESSION", "no session '" + id + "'");
+  return json_reply(200, std::move(*session));
+}
+
+Reply DaemonService::session_result(const std::string& id,
+                                    const std::optional<std::string>& format) {
+  if (!store_.session_json(id))
+    return error_reply(404, "NO_SUCH_SESSION", "no session '" + id + "'");
+  const auto result = store_.session_result(id);
+  if (!result) return error_reply(404, "NO_RESULT", "session '" + id + "' has no fit yet");
+  return export_reply(*result, format);
+}
+
+std::string DaemonService::metrics() {
+  const DeviceStatus device = device_.status();
+  const StoreFigures figures = store_.figures();
+  std::ostringstream out;
+  auto metric = [&](const char* name, const char* type, const char* help, auto value) {
+    out << "# HELP magcal_" << name << ' ' << help << "\n# TYPE magcal_" << name << ' ' << type
+        << "\nmagcal_" << name << ' ' << value << '\n';
+  };
+  const auto& c = device.counters;
+  metric("bytes_in_total", "counter", "Bytes read from the device.", c.bytes_in);
+  metric("frames_ok_total", "counter", "Frames or lines that produced a sample.", c.frames_ok);
+  metric("bad_crc_total", "counter", "Binary frames whose CRC did not match.", c.bad_crc);
+  metric("bad_header_total", "counter", "Binary frames with a bad length or version.",
+         c.bad_header);
+  metric("bytes_discarded_total", "counter", "Bytes dropped while resynchronising.",
+         c.bytes_discarded);
+  metric("sequence_gaps_total", "counter", "Frames lost, from jumps in the sequence number.",
+         c.sequence_gaps);
+  metric("overflow_total", "counter", "Readings with an axis in overflow (dropped).", c.overflow);
+  metric("bad_lines_total", "counter", "Text lines that did not parse.", c.bad_lines);
+  metric("device_connected", "gauge", "1 when the device is open.", device.connected ? 1 : 0);
+  metric("device_stale", "gauge", "1 when connected but silent for --stale-after.",
+         device.stale ? 1 : 0);
+  metric("device_reconnects_total", "counter", "Reopens of the device after a disconnect.",
+         device.reconnects);
+  metric("last_frame_age_seconds", "gauge", "Seconds since the last sample (-1 before any).",
+         device.last_frame_age_s.value_or(-1.0));
+  metric("session_collecting", "gauge", "1 while a session is collecting.",
+         figures.collecting ? 1 : 0);
+  metric("session_samples", "gauge", "Samples of the current (or latest) session.",
+         figures.session_samples);
+  metric("samples_total", "counter", "Samples collected into sessions since start-up.",
+         figures.samples_total);
+  metric("sessions", "gauge", "Sessions known (history).", figures.sessions);
+  metric("result_seq", "counter", "Fits stored (grows with every fit).", figures.result_seq);
+  metric("storage_ok", "gauge", "1 when the last write to the state dir succeeded.",
+         figures.storage_ok ? 1 : 0);
+  metric("torn_lines_dropped_total", "counter",
+         "Unterminated last sample lines dropped at start-up.", figures.torn_lines_dropped);
+  metric("files_set_aside_total", "counter", "Damaged state files renamed *.corrupt-*.",
+         figures.files_set_aside);
+  metric("uptime_seconds", "gauge", "Seconds since start-up.",
+         std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count());
+  return out.str();
+}
+
+}  // namespace magcal::daemon

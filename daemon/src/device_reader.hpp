@@ -1,0 +1,104 @@
+// DeviceReader: the serial side of magcald, on the I/O thread. Opens the bridge, reads with
+// async_read_some into a protocol decoder and hands samples to the SessionStore. A read that ends
+// in EOF or an error (a pulled USB cable gives EIO; a closed pty too) closes the port and marks
+// the device disconnected at once; reopening is retried with exponential backoff, so an absent
+// device costs no CPU. Each connection gets a fresh decoder (it resyncs anyway); counters are
+// kept cumulative across connections.
+#pragma once
+
+#include <array>
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/posix/stream_descriptor.hpp>
+#include <boost/asio/steady_timer.hpp>
+
+#include "magcal/protocol/decoder.hpp"
+#include "session_store.hpp"
+
+namespace magcal::daemon {
+
+struct DeviceConfig {
+  std::string path;          // what to open (for `sim`, the pty slave)
+  std::string display_path;  // what /status shows ("sim", "/dev/ttyUSB0", ...)
+  int baud = 115200;
+  protocol::Format format = protocol::Format::automatic;
+  protocol::Chip chip = protocol::Chip::hmc5883l;
+  std::chrono::milliseconds reconnect_max{2000};
+  std::chrono::milliseconds stale_after{2000};
+};
+
+struct DeviceStatus {
+  std::string path;
+  bool connected = false;
+  std::string format;  // detected format once known, else the configured one
+  std::string chip;
+  std::optional<double> last_frame_age_s;  // seconds since the last decoded sample
+  bool stale = false;                      // connected, but no sample for stale_after
+  std::uint64_t reconnects = 0;            // successful opens after the first
+  std::optional<std::string> error;        // why it is not connected
+  protocol::DecoderCounters counters;      // cumulative over all connections
+};
+
+class DeviceReader {
+ public:
+  using Clock = std::chrono::steady_clock;
+
+  DeviceReader(boost::asio::io_context& io, DeviceConfig config, SessionStore& store);
+  ~DeviceReader();
+  DeviceReader(const DeviceReader&) = delete;
+  DeviceReader& operator=(const DeviceReader&) = delete;
+
+  // First open attempt, synchronously. Throws SerialOpenError when the device is held by
+  // another process (fatal at start-up: two daemons must not share a bridge); an absent device
+  // is waited for.
+  void start();
+  // Closes the port and stops reconnecting (I/O thread).
+  void stop();
+  // Thread-safe snapshot for /status and /metrics.
+  DeviceStatus status() const;
+  // Logs stale transitions (called by the housekeeping timer).
+  void check_stale();
+
+ private:
+  void try_open();
+  void schedule_reopen();
+  void read_more();
+  void on_read(const boost::system::error_code& error, std::size_t bytes);
+  void disconnect(const std::string& reason);
+
+  boost::asio::io_context& io_;
+  const DeviceConfig config_;
+  SessionStore& store_;
+  boost::asio::posix::stream_descriptor stream_;
+  boost::asio::steady_timer reopen_timer_;
+  std::array<std::uint8_t, 4096> buffer_{};
+  std::unique_ptr<protocol::Decoder> decoder_;
+  std::vector<protocol::Sample> samples_;  // reused per read
+  std::chrono::milliseconds backoff_{0};
+  bool stopping_ = false;
+  std::optional<std::string> last_logged_error_;
+  bool ever_connected_ = false;
+  bool logged_stale_ = false;
+
+  mutable std::mutex status_mutex_;  // guards the fields below (read by HTTP workers)
+  bool connected_ = false;
+  Clock::time_point connected_at_{};
+  std::optional<Clock::time_point> last_frame_at_;
+  std::uint64_t reconnects_ = 0;
+  std::optional<std::string> error_;
+  protocol::DecoderCounters base_counters_;     // sum over finished connections
+  protocol::DecoderCounters current_counters_;  // this connection's decoder
+  protocol::Format detected_format_;
+};
+
+protocol::DecoderCounters operator+(const protocol::DecoderCounters& a,
+                                    const protocol::DecoderCounters& b);
+
+}  // namespace magcal::daemon

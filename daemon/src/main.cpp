@@ -1,0 +1,264 @@
+// magcald: reads a magnetometer through a USB-serial bridge, keeps calibration sessions, fits
+// them and serves it all over HTTP. Threads: one runs the Asio io_context (serial reads, the
+// simulator, timers, signals); the HTTP server runs its own accept loop and worker pool.
+#include <signal.h>
+
+#include <chrono>
+#include <cstdio>
+#include <exception>
+#include <fstream>
+#include <iostream>
+#include <optional>
+#include <thread>
+
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/post.hpp>
+#include <boost/asio/signal_set.hpp>
+#include <boost/asio/steady_timer.hpp>
+
+#include "daemon_service.hpp"
+#include "device_reader.hpp"
+#include "log.hpp"
+#include "magcal/sim/simulator.hpp"
+#include "magcal/web/service.hpp"
+#include "options.hpp"
+#include "sd_notify.hpp"
+#include "serial_port.hpp"
+#include "session_store.hpp"
+#include "sim_bridge.hpp"
+
+namespace asio = boost::asio;
+using namespace magcal::daemon;
+
+namespace {
+
+// Exit codes: 0 clean stop, 1 runtime failure (device busy, cannot bind), 2 bad configuration.
+constexpr int kExitFailure = 1;
+constexpr int kExitUsage = 2;
+// Housekeeping period: flushing samples to disk, session limits, coverage, rate, stale flag.
+constexpr std::chrono::milliseconds kTickPeriod{500};
+// STATUS= for systemctl status, refreshed this often.
+constexpr std::chrono::seconds kStatusPeriod{2};
+
+std::optional<std::string> read_token(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) return std::nullopt;
+  std::string token;
+  std::getline(in, token);
+  while (!token.empty() && (token.back() == '\r' || token.back() == ' ' || token.back() == '\t'))
+    token.pop_back();
+  if (token.empty()) return std::nullopt;
+  return token;
+}
+
+bool is_sim(const std::string& device) {
+  return device == "sim" || device.rfind("sim:", 0) == 0;
+}
+
+std::string status_line(const DeviceReader& device, SessionStore& store) {
+  const DeviceStatus d = device.status();
+  const StoreFigures f = store.figures();
+  std::string line =
+      "device " + d.path + (d.connected ? (d.stale ? " stale" : " connected") : " disconnected");
+  line +=
+      f.collecting ? ", collecting " + std::to_string(f.session_samples) + " samples" : ", idle";
+  if (!f.storage_ok) line += ", storage failing";
+  return line;
+}
+
+// Periodic work on the I/O thread.
+class Housekeeping {
+ public:
+  Housekeeping(asio::io_context& io, SessionStore& store, DeviceReader& device)
+      : timer_(io), watchdog_timer_(io), store_(store), device_(device) {}
+
+  void start() {
+    schedule_tick();
+    if (const auto period = sd_watchdog_period()) {
+      watchdog_period_ = *period / 2;  // sd_watchdog_enabled(3): ping at half the timeout
+      schedule_watchdog();
+    }
+  }
+  void stop() {
+    stopped_ = true;
+    timer_.cancel();
+    watchdog_timer_.cancel();
+  }
+
+ private:
+  void schedule_tick() {
+    if (stopped_) return;
+    timer_.expires_after(kTickPeriod);
+    timer_.async_wait([this](const boost::system::error_code& error) {
+      if (error) return;
+      const auto now = std::chrono::steady_clock::now();
+      store_.tick(now);
+      device_.check_stale();
+      if (now - last_status_ >= kStatusPeriod) {
+        sd_notify("STATUS=" + status_line(device_, store_));
+        last_status_ = now;
+      }
+      schedule_tick();
+    });
+  }
+  void schedule_watchdog() {
+    if (stopped_) return;
+    watchdog_timer_.expires_after(watchdog_period_);
+    watchdog_timer_.async_wait([this](const boost::system::error_code& error) {
+      if (error) return;
+      sd_notify("WATCHDOG=1");  // from the event loop: a wedged loop stops the pings
+      schedule_watchdog();
+    });
+  }
+
+  asio::steady_timer timer_;
+  asio::steady_timer watchdog_timer_;
+  SessionStore& store_;
+  DeviceReader& device_;
+  std::chrono::microseconds watchdog_period_{0};
+  std::chrono::steady_clock::time_point last_status_{};
+  bool stopped_ = false;
+};
+
+int run(const Options& options) {
+  log::set_level(options.log_level);
+  std::optional<std::string> token;
+  if (options.token_file) {
+    token = read_token(*options.token_file);
+    if (!token) {
+      log::error("cannot read a token from " + *options.token_file + " (first line, non-empty)");
+      return kExitUsage;
+    }
+  }
+  log::info(std::string("magcald ") + MAGCAL_VERSION + " starting; state dir " + options.state_dir);
+
+  asio::io_context io(1);
+  SessionStore store(options.state_dir);
+  store.load();
+
+  std::optional<SimBridge> sim;
+  DeviceConfig device_config;
+  device_config.display_path = options.device;
+  device_config.path = options.device;
+  device_config.baud = options.baud;
+  device_config.format = options.format;
+  device_config.chip = options.chip;
+  device_config.reconnect_max = options.reconnect_max;
+  device_config.stale_after = options.stale_after;
+  if (is_sim(options.device)) {
+    magcal::sim::SimOptions sim_options;
+    try {
+      sim_options = magcal::sim::parse_sim_spec(options.device);
+    } catch (const std::invalid_argument& error) {
+      log::error(std::string("--device ") + options.device + ": " + error.what());
+      return kExitUsage;
+    }
+    try {
+      sim.emplace(io, sim_options);
+    } catch (const std::exception& error) {
+      log::error(error.what());
+      return kExitFailure;
+    }
+    device_config.path = sim->slave_path();
+    log::info("simulated bridge on " + sim->slave_path() + " at " +
+              std::to_string(sim_options.rate_hz) + " Hz");
+  }
+
+  DeviceReader device(io, device_config, store);
+  try {
+    device.start();
+  } catch (const SerialOpenError& error) {
+    log::error(error.what());
+    return kExitFailure;
+  }
+  if (sim) sim->start();
+
+  DaemonService service(store, device, token.has_value());
+  magcal::web::ServerOptions server_options;
+  server_options.host = options.listen_host;
+  server_options.port = options.listen_port;
+  server_options.token = token;
+  std::optional<magcal::web::HttpServer> server;
+  int port = 0;
+  try {
+    server.emplace(service, server_options);
+    port = server->bind();
+  } catch (const std::invalid_argument& error) {
+    log::error(std::string("--listen: ") + error.what());
+    return kExitUsage;
+  } catch (const std::exception& error) {
+    log::error("cannot listen on " + options.listen_host + ":" +
+               std::to_string(options.listen_port) + ": " + error.what());
+    return kExitFailure;
+  }
+  const bool ipv6 = options.listen_host.find(':') != std::string::npos;
+  log::notice("listening on http://" +
+              (ipv6 ? "[" + options.listen_host + "]" : options.listen_host) + ":" +
+              std::to_string(port));
+  std::thread http_thread([&] {
+    try {
+      server->serve();
+    } catch (const std::exception& error) {
+      log::error(std::string("HTTP server failed: ") + error.what());
+    }
+    // If serving ended on its own (not by stop()), the daemon is useless: shut down.
+    asio::post(io, [&io] { io.stop(); });
+  });
+
+  Housekeeping housekeeping(io, store, device);
+  housekeeping.start();
+  asio::signal_set signals(io, SIGTERM, SIGINT);
+  int exit_code = 0;
+  signals.async_wait([&](const boost::system::error_code& error, int signal_number) {
+    if (error) return;
+    log::notice(std::string("received ") + (signal_number == SIGTERM ? "SIGTERM" : "SIGINT") +
+                "; stopping");
+    sd_notify("STOPPING=1");
+    device.stop();  // stop reading first, so what is flushed is final
+    if (sim) sim->stop();
+    housekeeping.stop();
+    store.flush();
+    server->stop();  // finishes in-flight requests
+    io.stop();
+  });
+  sd_notify("READY=1\nSTATUS=" + status_line(device, store));
+
+  try {
+    io.run();
+  } catch (const std::exception& error) {
+    log::error(std::string("event loop failed: ") + error.what());
+    exit_code = kExitFailure;
+    server->stop();
+  }
+  http_thread.join();
+  store.flush();
+  log::info("stopped");
+  return exit_code;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  ::signal(SIGPIPE, SIG_IGN);  // a client that goes away must not kill the daemon
+  Options options;
+  try {
+    options = parse_options(std::vector<std::string>(argv + 1, argv + argc));
+  } catch (const OptionsError& error) {
+    std::fprintf(stderr, "<3>magcald: %s\n", error.what());
+    return kExitUsage;
+  }
+  if (options.show_help) {
+    std::cout << usage_text();
+    return 0;
+  }
+  if (options.show_version) {
+    std::cout << "magcald " << MAGCAL_VERSION << '\n';
+    return 0;
+  }
+  try {
+    return run(options);
+  } catch (const std::exception& error) {
+    log::error(std::string("fatal: ") + error.what());
+    return kExitFailure;
+  }
+}

@@ -1,0 +1,51 @@
+// magcald's configuration: command-line flags and the config file share one set of names
+// (`--device X` on the command line is `device = X` in the file); flags override the file.
+#pragma once
+
+#include <chrono>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "magcal/protocol/decoder.hpp"
+
+namespace magcal::daemon {
+
+enum class LogLevel { error = 3, warning = 4, notice = 5, info = 6, debug = 7 };  // syslog numbers
+
+struct Options {
+  std::string device = "sim";  // tty path, "sim" or "sim:key=value,..."
+  int baud = 115200;           // serial speed, bits/s
+  protocol::Format format = protocol::Format::automatic;
+  protocol::Chip chip = protocol::Chip::hmc5883l;
+  std::string listen_host = "127.0.0.1";
+  int listen_port = 8750;  // 0 = any free port (tests read it from the log)
+  std::string state_dir = "/var/lib/magcal";
+  std::optional<std::string> token_file;
+  LogLevel log_level = LogLevel::info;
+  std::chrono::milliseconds reconnect_max{2000};  // cap of the reopen backoff
+  std::chrono::milliseconds stale_after{2000};    // no frame for this long -> device stale
+  std::optional<std::string> config_file;
+  bool show_help = false;
+  bool show_version = false;
+};
+
+// A bad flag, key or value; the message names the flag or the file and line.
+class OptionsError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// Parses argv (and the --config file it names, applied first). Throws OptionsError.
+Options parse_options(const std::vector<std::string>& args);
+
+// Applies the config file's `key = value` lines ('#' starts a comment) to `options`.
+// Throws OptionsError naming "file:line" for an unknown key or a bad value.
+void apply_config_file(const std::string& path, Options& options);
+
+std::string usage_text();
+
+const char* to_string(LogLevel level);
+
+}  // namespace magcal::daemon

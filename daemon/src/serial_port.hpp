@@ -1,0 +1,30 @@
+// Opening a USB-serial bridge (or a pty slave) the way a daemon should: non-blocking, raw,
+// every termios option set explicitly, and exclusively (TIOCEXCL + flock) so two daemons
+// cannot share one bridge.
+#pragma once
+
+#include <stdexcept>
+#include <string>
+
+namespace magcal::daemon {
+
+class SerialOpenError : public std::runtime_error {
+ public:
+  enum class Kind {
+    absent,  // the path does not exist (yet): unplugged, keep waiting
+    busy,    // another process holds the lock
+    other,   // permissions, not a tty, bad speed, ...
+  };
+  SerialOpenError(Kind kind, const std::string& message)
+      : std::runtime_error(message), kind_(kind) {}
+  Kind kind() const { return kind_; }
+
+ private:
+  Kind kind_;
+};
+
+// Opens `path` at `baud` (one of the rates Options accepts), 8N1, no flow control, raw, and
+// flushes both queues. Returns the non-blocking descriptor; throws SerialOpenError.
+int open_serial_port(const std::string& path, int baud);
+
+}  // namespace magcal::daemon

@@ -1,0 +1,136 @@
+// SessionStore: the sessions of calibration samples, their persistence in the state dir and
+// their results. Thread-safe: the I/O thread adds samples and ticks, HTTP workers start, stop,
+// snapshot and store results. Every public method takes the one mutex, briefly; fits run on a
+// snapshot outside it.
+//
+// State dir layout (--state-dir):
+//   sessions/<id>/session.json   the session object plus its limits (replaced atomically)
+//   sessions/<id>/samples.csv    "x,y,z" header, one sample a line, appended, fdatasync'd <= 0.5 s
+//   sessions/<id>/result.json    that session's latest fit {result_seq, fitted_at, result}
+//   latest_result.json           the newest fit of any session {session_id, ..., result}
+// Damaged files are renamed "<name>.corrupt-<time>", logged and listed in /status.
+#pragma once
+
+#include <chrono>
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <nlohmann/json.hpp>
+
+#include "magcal/protocol/decoder.hpp"
+
+namespace magcal::daemon {
+
+struct StartRequest {
+  std::optional<std::string> label;
+  std::optional<std::uint64_t> max_samples;  // stop after this many samples
+  std::optional<double> duration_s;          // stop after this long, seconds
+  std::optional<double> auto_stop_coverage;  // stop when coverage fraction reaches this (0..1]
+};
+
+struct FitSnapshot {
+  std::string session_id;
+  std::vector<Eigen::Vector3d> samples;  // raw samples, counts
+};
+
+// Figures for /metrics.
+struct StoreFigures {
+  bool collecting = false;
+  std::uint64_t session_samples = 0;  // samples of the current (or latest) session
+  std::uint64_t samples_total = 0;    // samples collected since start-up, all sessions
+  std::size_t sessions = 0;
+  std::uint64_t result_seq = 0;
+  bool storage_ok = true;
+  std::uint64_t torn_lines_dropped = 0;
+  std::size_t files_set_aside = 0;
+};
+
+class SessionStore {
+ public:
+  using Clock = std::chrono::steady_clock;
+
+  explicit SessionStore(std::filesystem::path state_dir);
+  ~SessionStore();
+  SessionStore(const SessionStore&) = delete;
+  SessionStore& operator=(const SessionStore&) = delete;
+
+  // Reloads sessions, the latest session's samples and the results from the state dir. A session
+  // that was collecting comes back stopped with stop_reason "daemon_restart". Never throws for
+  // bad files: they are set aside and reported.
+  void load();
+
+  // --- I/O thread ---
+  void add_samples(const std::vector<protocol::Sample>& samples, Clock::time_point now);
+  // Every ~0.5 s: writes pending samples to disk, enforces duration and coverage limits,
+  // refreshes the center estimate, the coverage and the rate.
+  void tick(Clock::time_point now);
+  // Writes everything pending (shutdown).
+  void flush();
+
+  // --- HTTP workers ---
+  // The new session object, or nullopt when one is already collecting.
+  std::optional<nlohmann::json> start(const StartRequest& request);
+  // The stopped session object, or nullopt when none is collecting.
+  std::optional<nlohmann::json> stop();
+  // The samples of the current (collecting, else latest) session; nullopt when there is none.
+  std::optional<FitSnapshot> snapshot();
+  // Stores a fit of `session_id`'s samples; returns its result_seq (0 if the session is gone).
+  std::uint64_t store_result(const std::string& session_id, const nlohmann::json& result,
+                             const std::string& verdict);
+
+  std::string state();                    // "idle", "collecting" or "stopped"
+  nlohmann::json current_session_json();  // null when idle
+  nlohmann::json sessions_json();         // {"sessions": [...]} newest first
+  std::optional<nlohmann::json> session_json(const std::string& id);
+  std::optional<nlohmann::json> latest_result();                        // the result JSON
+  std::optional<nlohmann::json> session_result(const std::string& id);  // the result JSON
+  nlohmann::json latest_result_summary();  // /status latest_result, null before any fit
+  nlohmann::json storage_json();           // /status storage
+  StoreFigures figures();
+
+ private:
+  struct Session;
+  Session* current_locked();
+  Session* find_locked(const std::string& id);
+  void stop_locked(Session& session, const std::string& reason);
+  nlohmann::json session_object_locked(const Session& session) const;
+  void persist_session_locked(Session& session);
+  void ensure_files_locked(Session& session);
+  void flush_locked(Session& session);
+  void refresh_coverage_locked(Session& session);
+  void storage_failed_locked(const std::string& message);
+  void storage_succeeded_locked();
+  void load_session_locked(const std::filesystem::path& directory);
+
+  const std::filesystem::path state_dir_;
+  std::mutex mutex_;
+  std::vector<std::unique_ptr<Session>> sessions_;  // oldest first
+  std::uint64_t next_session_number_ = 1;
+  std::uint64_t result_seq_ = 0;
+  std::uint64_t samples_total_ = 0;
+  struct LatestResult {
+    std::string session_id;
+    std::string fitted_at;
+    std::string verdict;
+    std::uint64_t result_seq = 0;
+    nlohmann::json result;
+  };
+  std::optional<LatestResult> latest_;
+  // storage health
+  bool storage_ok_ = true;
+  std::optional<std::string> storage_error_;
+  std::vector<std::string> set_aside_;  // files renamed *.corrupt-*
+  std::uint64_t torn_lines_dropped_ = 0;
+};
+
+// "2026-12-12T08:30:00Z"
+std::string utc_iso8601(std::chrono::system_clock::time_point time);
+
+}  // namespace magcal::daemon

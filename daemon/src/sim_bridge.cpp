@@ -1,0 +1,103 @@
+#include "sim_bridge.hpp"
+
+#include <fcntl.h>
+#include <pty.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <stdexcept>
+
+#include "log.hpp"
+
+namespace magcal::daemon {
+
+namespace {
+// With rate 0 ("as fast as possible") the timer tops the pty up this often.
+constexpr std::chrono::milliseconds kFloodPeriod{2};
+// Bytes generated ahead when flooding (the pty buffer is ~4 KiB).
+constexpr std::size_t kFloodChunk = 4096;
+}  // namespace
+
+SimBridge::SimBridge(boost::asio::io_context& io, const sim::SimOptions& options)
+    : timer_(io), simulator_(options), count_(options.count) {
+  if (!(options.rate_hz >= 0) || !std::isfinite(options.rate_hz))
+    throw std::runtime_error("sim: bad rate");
+  period_ = options.rate_hz > 0 ? std::chrono::nanoseconds(std::llround(1e9 / options.rate_hz))
+                                : std::chrono::nanoseconds(0);
+  if (openpty(&master_fd_, &slave_fd_, nullptr, nullptr, nullptr) != 0)
+    throw std::runtime_error(std::string("sim: openpty failed: ") + std::strerror(errno));
+  for (int fd : {master_fd_, slave_fd_}) {
+    struct termios tio {};
+    if (tcgetattr(fd, &tio) == 0) {
+      cfmakeraw(&tio);
+      tcsetattr(fd, TCSANOW, &tio);
+    }
+    fcntl(fd, F_SETFD, FD_CLOEXEC);
+  }
+  fcntl(master_fd_, F_SETFL, fcntl(master_fd_, F_GETFL) | O_NONBLOCK);
+  char name[128] = {};
+  if (ptsname_r(master_fd_, name, sizeof name) != 0)
+    throw std::runtime_error(std::string("sim: ptsname failed: ") + std::strerror(errno));
+  slave_path_ = name;
+}
+
+SimBridge::~SimBridge() {
+  if (slave_fd_ >= 0) ::close(slave_fd_);
+  if (master_fd_ >= 0) ::close(master_fd_);
+}
+
+void SimBridge::start() {
+  next_frame_at_ = std::chrono::steady_clock::now();
+  schedule();
+}
+
+void SimBridge::stop() {
+  stopped_ = true;
+  timer_.cancel();
+}
+
+void SimBridge::schedule() {
+  if (stopped_) return;
+  if (period_.count() > 0)
+    timer_.expires_at(next_frame_at_);
+  else
+    timer_.expires_after(kFloodPeriod);
+  timer_.async_wait([this](const boost::system::error_code& error) {
+    if (!error) on_timer();
+  });
+}
+
+void SimBridge::on_timer() {
+  const auto now = std::chrono::steady_clock::now();
+  auto more = [&] { return !count_ || simulator_.frames_emitted() < *count_; };
+  if (period_.count() > 0) {
+    // Behind by more than a second (suspended, debugger): skip ahead instead of bursting.
+    if (now - next_frame_at_ > std::chrono::seconds(1)) next_frame_at_ = now;
+    while (next_frame_at_ <= now && more()) {
+      if (pending_.size() < (1u << 20)) simulator_.next_frame(pending_);
+      next_frame_at_ += period_;
+    }
+  } else {
+    while (pending_.size() < kFloodChunk && more()) simulator_.next_frame(pending_);
+  }
+  write_pending();
+  if (more() || !pending_.empty()) schedule();
+}
+
+void SimBridge::write_pending() {
+  while (!pending_.empty()) {
+    const ssize_t n = ::write(master_fd_, pending_.data(), pending_.size());
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      if (errno != EAGAIN)
+        log::warning(std::string("sim: write to pty failed: ") + std::strerror(errno));
+      return;  // EAGAIN: the reader is behind; the rest waits for the next tick
+    }
+    pending_.erase(pending_.begin(), pending_.begin() + n);
+  }
+}
+
+}  // namespace magcal::daemon
