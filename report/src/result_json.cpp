@@ -47,43 +47,6 @@ json sphere_json(const fit::SphereFit& sphere, const std::string& name) {
           {"radius_std", checked(sphere.radius_std, name + ".radius_std")}};
 }
 
-// Local spellings, identical to fit::to_string, so the JSON can be made without the fit engine.
-const char* model_name(fit::Model model) {
-  switch (model) {
-    case fit::Model::offset:
-      return "offset";
-    case fit::Model::diagonal:
-      return "diagonal";
-    case fit::Model::full:
-      return "full";
-    case fit::Model::automatic:
-      return "auto";
-  }
-  return "unknown";
-}
-
-const char* form_name(fit::Form form) {
-  switch (form) {
-    case fit::Form::symmetric:
-      return "symmetric";
-    case fit::Form::upper:
-      return "upper";
-  }
-  return "unknown";
-}
-
-const char* verdict_name(fit::Verdict verdict) {
-  switch (verdict) {
-    case fit::Verdict::good:
-      return "good";
-    case fit::Verdict::marginal:
-      return "marginal";
-    case fit::Verdict::poor:
-      return "poor";
-  }
-  return "unknown";
-}
-
 std::string lowercase(const std::string& text) {
   std::string out = text;
   for (char& c : out) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
@@ -120,14 +83,18 @@ std::optional<Units> parse_units(const std::string& text) {
 
 json result_to_json(const fit::FitResult& result, const ResultContext& context) {
   json calibration = {
-      {"model", model_name(result.model)},
-      {"form", form_name(result.form)},
+      {"model", fit::to_string(result.model)},
+      {"form", fit::to_string(result.form)},
       {"K", matrix_json(result.K, "calibration.K")},
       {"b", vector_json(result.b, "calibration.b")},
       {"K_stddev", matrix_json(result.K_stddev, "calibration.K_stddev")},
       {"b_stddev", vector_json(result.b_stddev, "calibration.b_stddev")},
       {"field_radius", checked(result.field_radius, "calibration.field_radius")},
+      {"field_radius_stddev",
+       checked(result.field_radius_stddev, "calibration.field_radius_stddev")},
       {"target_field", checked(result.target_field, "calibration.target_field")},
+      {"stddev_method", "jackknife"},
+      {"jackknife_groups", result.jackknife_groups},
   };
 
   std::string hit;
@@ -161,7 +128,11 @@ json result_to_json(const fit::FitResult& result, const ResultContext& context) 
         {"used", result.samples_used},
         {"outliers", result.outliers},
         {"skipped_lines", context.skipped_lines}}},
-      {"quality", {{"verdict", verdict_name(result.verdict)}, {"issues", issues}}},
+      {"quality",
+       {{"verdict", fit::to_string(result.verdict)},
+        {"issues", issues},
+        {"condition_number", checked(result.condition_number, "quality.condition_number")},
+        {"relative_stddev", checked(result.relative_stddev, "quality.relative_stddev")}}},
   };
 }
 

@@ -223,26 +223,28 @@ class SampleFileReader {
         return false;
       }
       const std::string_view text = fields_[column];
-      const std::string where = "field " + std::to_string(column + 1);
-      if (text.empty()) {
-        problem = where + " is empty";
-        return false;
-      }
       double value = 0;
-      switch (parse_number(text, value)) {
-        case NumberKind::finite:
-          sample[static_cast<Eigen::Index>(axis)] = value;
-          break;
-        case NumberKind::non_finite:
-          problem = where + " '" + std::string(text) + "' is not a finite number";
-          return false;
-        case NumberKind::out_of_range:
-          problem = where + " '" + std::string(text) + "' is out of range";
-          return false;
-        case NumberKind::not_a_number:
-          problem = where + " '" + std::string(text) + "' is not a number";
-          return false;
+      const NumberKind kind = text.empty() ? NumberKind::not_a_number : parse_number(text, value);
+      if (kind == NumberKind::finite) {
+        sample[static_cast<Eigen::Index>(axis)] = value;
+        continue;
       }
+      // The error path only: build the message.
+      const std::string where = "field " + std::to_string(column + 1);
+      const std::string quoted = " '" + std::string(text) + "'";
+      switch (kind) {
+        case NumberKind::non_finite:
+          problem = where + quoted + " is not a finite number";
+          break;
+        case NumberKind::out_of_range:
+          problem = where + quoted + " is out of range";
+          break;
+        case NumberKind::not_a_number:
+        case NumberKind::finite:
+          problem = text.empty() ? where + " is empty" : where + quoted + " is not a number";
+          break;
+      }
+      return false;
     }
     return true;
   }

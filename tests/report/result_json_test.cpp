@@ -22,6 +22,10 @@ fit::FitResult thesis_like_result() {
   result.K_stddev = Eigen::Matrix3d::Constant(1e-6);
   result.b_stddev << 0.1, 0.2, 0.3;
   result.field_radius = 235.0;
+  result.field_radius_stddev = 0.5;
+  result.condition_number = 1.18;
+  result.relative_stddev = 2e-3;
+  result.jackknife_groups = 20;
   result.target_field = 1.0;
   result.verification.center << 1e-4, -2e-4, 3e-4;
   result.verification.radius = 0.996;
@@ -66,6 +70,10 @@ TEST(ResultJson, HasEveryFieldOfTheDocumentedShape) {
   EXPECT_DOUBLE_EQ(cal.at("b_stddev")[2].get<double>(), 0.3);
   EXPECT_DOUBLE_EQ(cal.at("field_radius").get<double>(), 235.0);
   EXPECT_DOUBLE_EQ(cal.at("target_field").get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(cal.at("field_radius_stddev").get<double>(), 0.5);
+  EXPECT_EQ(cal.at("jackknife_groups"), 20);
+  EXPECT_DOUBLE_EQ(j.at("quality").at("condition_number").get<double>(), 1.18);
+  EXPECT_DOUBLE_EQ(j.at("quality").at("relative_stddev").get<double>(), 2e-3);
 
   for (const char* sphere : {"verification", "uncalibrated"}) {
     SCOPED_TRACE(sphere);
@@ -122,6 +130,9 @@ TEST(ResultJson, ThrowsRatherThanPrintAnyNonFiniteValue) {
       {"uncalibrated.radius", [](fit::FitResult& r, double v) { r.uncalibrated.radius = v; }},
       {"noise.sigma", [](fit::FitResult& r, double v) { r.noise_sigma = v; }},
       {"coverage.fraction", [](fit::FitResult& r, double v) { r.coverage.fraction = v; }},
+      {"field_radius_stddev", [](fit::FitResult& r, double v) { r.field_radius_stddev = v; }},
+      {"condition_number", [](fit::FitResult& r, double v) { r.condition_number = v; }},
+      {"relative_stddev", [](fit::FitResult& r, double v) { r.relative_stddev = v; }},
   };
   for (const auto& [name, poison] : poisons) {
     for (double bad : {nan, inf, -inf}) {
