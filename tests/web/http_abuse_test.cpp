@@ -1,6 +1,10 @@
 // HTTP abuse over raw sockets (issue 6): what reaches the wire, and that the server stays
 // answerable and its memory bounded. Figures are printed as "[ measured ]" lines, never asserted
 // beyond generous functional timeouts.
+#include <sys/resource.h>
+
+#include <filesystem>
+
 #include "web_test_support.hpp"
 
 namespace magcal::web::test {
@@ -219,6 +223,48 @@ TEST_F(HttpAbuseTest, ConnectionsBeyondTheLimitAreClosedAndServiceRecovers) {
   for (int attempt = 0; attempt < 50 && reply.status != 200; ++attempt) {
     std::this_thread::sleep_for(50ms);
     reply = http(server.port(), "GET", "/status");
+  }
+  EXPECT_EQ(reply.status, 200);
+}
+
+double cpu_seconds() {
+  rusage usage{};
+  ::getrusage(RUSAGE_SELF, &usage);
+  return static_cast<double>(usage.ru_utime.tv_sec + usage.ru_stime.tv_sec) +
+         static_cast<double>(usage.ru_utime.tv_usec + usage.ru_stime.tv_usec) / 1e6;
+}
+
+TEST_F(HttpAbuseTest, OutOfDescriptorsDoesNotSpinAndRecovers) {
+  RunningServer server(service, {});
+  ASSERT_EQ(http(server.port(), "GET", "/health").status, 200);
+  rlimit original{};
+  ASSERT_EQ(::getrlimit(RLIMIT_NOFILE, &original), 0);
+  std::size_t open_fds = 0;
+  for ([[maybe_unused]] const auto& entry : std::filesystem::directory_iterator("/proc/self/fd")) {
+    ++open_fds;
+  }
+  // Room for exactly two client sockets: the server's accept() then fails with EMFILE.
+  rlimit tight = original;
+  tight.rlim_cur = open_fds + 1;  // the directory_iterator's own fd is closed again
+  ASSERT_EQ(::setrlimit(RLIMIT_NOFILE, &tight), 0);
+  std::vector<std::unique_ptr<RawConnection>> clients;
+  try {
+    for (int i = 0; i < 4; ++i) clients.push_back(std::make_unique<RawConnection>(server.port()));
+  } catch (const std::runtime_error&) {
+    // out of descriptors on the client side too: expected
+  }
+  const double cpu_before = cpu_seconds();
+  std::this_thread::sleep_for(1000ms);
+  const double cpu_used = cpu_seconds() - cpu_before;
+  clients.clear();
+  ASSERT_EQ(::setrlimit(RLIMIT_NOFILE, &original), 0);
+  std::printf("[ measured ] out of descriptors for 1 s with connections pending: %.3f s CPU\n",
+              cpu_used);
+  EXPECT_LT(cpu_used, 0.1) << "the accept loop spins when out of descriptors";
+  HttpReply reply;
+  for (int attempt = 0; attempt < 50 && reply.status != 200; ++attempt) {
+    reply = http(server.port(), "GET", "/status");
+    if (reply.status != 200) std::this_thread::sleep_for(50ms);
   }
   EXPECT_EQ(reply.status, 200);
 }

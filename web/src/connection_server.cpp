@@ -390,7 +390,14 @@ void ConnectionServer::park(std::unique_ptr<Connection> conn) {
 void ConnectionServer::accept_ready(std::vector<std::unique_ptr<Connection>>& idle) {
   for (;;) {
     const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
-    if (fd < 0) return;  // EAGAIN, or EMFILE: poll again later
+    if (fd < 0) {
+      if (errno == EMFILE || errno == ENFILE || errno == ENOBUFS || errno == ENOMEM) {
+        // The pending connection stays readable: stop polling the listener for a moment
+        // rather than spin on it.
+        accept_paused_until_ = Clock::now() + std::chrono::milliseconds(100);
+      }
+      return;  // EAGAIN: nothing more to accept
+    }
     ++counters_.accepted;
     if (static_cast<std::size_t>(std::max<std::int64_t>(counters_.open, 0)) >=
         limits_.max_connections) {
@@ -422,9 +429,10 @@ void ConnectionServer::run() {
       parked_.clear();
     }
     fds.clear();
-    fds.push_back({listen_fd_, POLLIN, 0});
+    const bool accepting = Clock::now() >= accept_paused_until_;
+    fds.push_back({accepting ? listen_fd_ : -1, POLLIN, 0});  // poll() skips a negative fd
     fds.push_back({wake_fd_, POLLIN, 0});
-    auto next_deadline = Clock::now() + std::chrono::seconds(60);
+    auto next_deadline = accepting ? Clock::now() + std::chrono::seconds(60) : accept_paused_until_;
     for (const auto& c : idle) {
       fds.push_back({c->stream.fd(), POLLIN, 0});
       next_deadline = std::min(next_deadline, c->idle_deadline);

@@ -160,6 +160,7 @@ class ConnectionServer : public httplib::Server {
   int wake_fd_ = -1;  // eventfd: new parked connections (drained by the poll thread)
   int stop_fd_ = -1;  // eventfd: written once on stop, never drained, so every poll wakes
   std::atomic<bool> stopping_{false};
+  Clock::time_point accept_paused_until_{};  // out of descriptors: accept again after this
   SetupRequest setup_request_;
   DirectReply direct_reply_;
 
