@@ -1,0 +1,318 @@
+// The real magcal-sim and magcal decode binaries: files, a pty read back through a real tty
+// read, signals, a reader that goes away, and bad command lines.
+#include <fcntl.h>
+#include <poll.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cerrno>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "magcal/protocol/decoder.hpp"
+#include "process.hpp"
+
+namespace magcal::testing {
+namespace {
+
+namespace fs = std::filesystem;
+
+const std::string kSim = MAGCAL_SIM_EXE;
+const std::string kMagcal = MAGCAL_EXE;
+
+struct Sent {
+  std::array<double, 3> xyz;
+  bool intact;
+};
+
+class SimProcess : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = fs::temp_directory_path() /
+           ("magcal-sim-test-" + std::to_string(::getpid()) + "-" + info->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  std::string path(const char* name) const { return (dir_ / name).string(); }
+
+  fs::path dir_;
+};
+
+std::string read_text(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+std::vector<Sent> read_sent(const std::string& path) {
+  std::vector<Sent> sent;
+  std::istringstream in(read_text(path));
+  Sent s{};
+  int intact = 0;
+  while (in >> s.xyz[0] >> s.xyz[1] >> s.xyz[2] >> intact) {
+    s.intact = intact == 1;
+    sent.push_back(s);
+  }
+  return sent;
+}
+
+std::vector<std::array<double, 3>> read_decoded(const std::string& path) {
+  std::vector<std::array<double, 3>> decoded;
+  std::istringstream in(read_text(path));
+  std::array<double, 3> v{};
+  while (in >> v[0] >> v[1] >> v[2]) decoded.push_back(v);
+  return decoded;
+}
+
+// Every decoded sample must be the next intact sent sample (in order); returns how many of the
+// intact ones came out.
+std::size_t check_against_sent(const std::vector<std::array<double, 3>>& decoded,
+                               const std::vector<Sent>& sent) {
+  std::size_t next = 0;
+  for (const auto& d : decoded) {
+    while (next < sent.size() && !(sent[next].intact && sent[next].xyz == d)) ++next;
+    EXPECT_LT(next, sent.size()) << "decoded " << d[0] << " " << d[1] << " " << d[2]
+                                 << " was not sent intact";
+    if (next == sent.size()) return 0;
+    ++next;
+  }
+  return decoded.size();
+}
+
+std::size_t count_intact(const std::vector<Sent>& sent) {
+  std::size_t n = 0;
+  for (const Sent& s : sent) n += s.intact ? 1 : 0;
+  return n;
+}
+
+TEST_F(SimProcess, FaultyBinaryStreamDecodesOnlyIntactFrames) {
+  ASSERT_EQ(run({kSim, "--rate", "0", "--count", "20000", "--seed", "4", "--faults",
+                 "corrupt=0.05,garbage=0.05", "--output", path("capture.bin"), "--samples-out",
+                 path("sent.txt")}),
+            0);
+  const auto sent = read_sent(path("sent.txt"));
+  ASSERT_EQ(sent.size(), 20000u);
+  const std::size_t intact = count_intact(sent);
+  EXPECT_LT(intact, 20000u);  // the faults happened
+  for (const char* format : {"binary", "auto"}) {
+    SCOPED_TRACE(format);
+    SpawnOptions io;
+    io.stdout_path = path("decoded.txt");
+    io.stderr_path = path("counters.json");
+    ASSERT_EQ(run({kMagcal, "decode", "--format", format, path("capture.bin")}, io), 0);
+    const auto decoded = read_decoded(path("decoded.txt"));
+    const std::size_t matched = check_against_sent(decoded, sent);
+    EXPECT_GE(static_cast<double>(matched), 0.95 * static_cast<double>(intact));
+    const std::string counters = read_text(path("counters.json"));
+    EXPECT_NE(counters.find("\"format\": \"binary\""), std::string::npos) << counters;
+    EXPECT_NE(counters.find("\"frames_ok\": " + std::to_string(decoded.size())), std::string::npos)
+        << counters;
+  }
+}
+
+TEST_F(SimProcess, TextStreamsDecodeExactly) {
+  for (const char* format : {"ascii", "motioncal"}) {
+    SCOPED_TRACE(format);
+    ASSERT_EQ(run({kSim, "--format", format, "--rate", "0", "--count", "3000", "--seed", "9",
+                   "--output", path("capture.txt"), "--samples-out", path("sent.txt")}),
+              0);
+    const auto sent = read_sent(path("sent.txt"));
+    ASSERT_EQ(sent.size(), 3000u);
+    SpawnOptions io;
+    io.stdin_path = path("capture.txt");  // through stdin ("-") this time
+    io.stdout_path = path("decoded.txt");
+    io.stderr_path = path("counters.json");
+    ASSERT_EQ(run({kMagcal, "decode", "--format", format, "-"}, io), 0);
+    const auto decoded = read_decoded(path("decoded.txt"));
+    ASSERT_EQ(decoded.size(), sent.size());
+    for (std::size_t i = 0; i < sent.size(); ++i) {
+      ASSERT_TRUE(sent[i].intact);
+      ASSERT_EQ(decoded[i], sent[i].xyz) << i;
+    }
+  }
+}
+
+// Reads everything a pty carries until the sim closes it.
+std::vector<std::uint8_t> read_pty_until_closed(const std::string& slave_path, bool& raw) {
+  const int fd = ::open(slave_path.c_str(), O_RDONLY | O_NOCTTY);
+  EXPECT_GE(fd, 0) << slave_path;
+  std::vector<std::uint8_t> bytes;
+  if (fd < 0) return bytes;
+  termios tio{};
+  raw = ::tcgetattr(fd, &tio) == 0 && (tio.c_lflag & ICANON) == 0 && (tio.c_lflag & ECHO) == 0 &&
+        (tio.c_oflag & OPOST) == 0;
+  std::array<std::uint8_t, 4096> chunk{};
+  for (;;) {
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, 20000) <= 0) break;  // nothing for 20 s: give up (the test then fails)
+    const ssize_t n = ::read(fd, chunk.data(), chunk.size());
+    if (n > 0) {
+      bytes.insert(bytes.end(), chunk.begin(), chunk.begin() + n);
+      continue;
+    }
+    if (n < 0 && errno == EINTR) continue;
+    break;  // 0 or EIO: the sim closed its side
+  }
+  ::close(fd);
+  return bytes;
+}
+
+std::string read_first_line(int fd) {
+  std::string line;
+  char c = 0;
+  while (::read(fd, &c, 1) == 1 && c != '\n') line += c;
+  return line;
+}
+
+TEST_F(SimProcess, PtyStreamReadBackThroughARealTty) {
+  for (const char* rate : {"0", "4000"}) {  // as fast as possible, and paced
+    SCOPED_TRACE(rate);
+    SpawnOptions io;
+    io.stdout_to_pipe = true;
+    const Child sim =
+        spawn({kSim, "--pty", "--rate", rate, "--count", "4000", "--seed", "3", "--faults",
+               "corrupt=0.05,garbage=0.05", "--samples-out", path("sent.txt")},
+              io);
+    const std::string slave = read_first_line(sim.stdout_pipe);
+    ASSERT_EQ(slave.rfind("/dev/pts/", 0), 0u) << slave;
+    bool raw = false;
+    const auto bytes = read_pty_until_closed(slave, raw);
+    EXPECT_TRUE(raw);
+    ::close(sim.stdout_pipe);
+    ASSERT_EQ(wait_for(sim), 0);
+
+    protocol::DecoderOptions options;
+    options.format = protocol::Format::binary;
+    auto decoder = protocol::make_decoder(options);
+    std::vector<protocol::Sample> samples;
+    decoder->feed(bytes.data(), bytes.size(), samples);
+    std::vector<std::array<double, 3>> decoded;
+    for (const auto& s : samples) decoded.push_back({s.x, s.y, s.z});
+    const auto sent = read_sent(path("sent.txt"));
+    ASSERT_EQ(sent.size(), 4000u);
+    const std::size_t matched = check_against_sent(decoded, sent);
+    EXPECT_GE(static_cast<double>(matched), 0.95 * static_cast<double>(count_intact(sent)));
+  }
+}
+
+TEST_F(SimProcess, SigtermStopsCleanlyAndSamplesMatchWhatWasWritten) {
+  const Child sim = spawn({kSim, "--rate", "200", "--format", "ascii", "--output",
+                           path("capture.txt"), "--samples-out", path("sent.txt")});
+  std::this_thread::sleep_for(std::chrono::milliseconds(400));
+  ::kill(sim.pid, SIGTERM);
+  ASSERT_EQ(wait_for(sim, std::chrono::seconds(10)), 0);
+  const auto sent = read_sent(path("sent.txt"));
+  EXPECT_GT(sent.size(), 0u);
+  SpawnOptions io;
+  io.stdout_path = path("decoded.txt");
+  io.stderr_path = path("counters.json");
+  ASSERT_EQ(run({kMagcal, "decode", "--format", "ascii", path("capture.txt")}, io), 0);
+  EXPECT_EQ(read_decoded(path("decoded.txt")).size(), sent.size());
+}
+
+char process_state(pid_t pid) {
+  const std::string stat = read_text("/proc/" + std::to_string(pid) + "/stat");
+  const std::size_t close_paren = stat.rfind(')');
+  return close_paren != std::string::npos && close_paren + 2 < stat.size() ? stat[close_paren + 2]
+                                                                           : '?';
+}
+
+TEST_F(SimProcess, ReaderGoneDoesNotMakeTheSimSpin) {
+  SpawnOptions io;
+  io.stdout_to_pipe = true;
+  const Child sim = spawn({kSim, "--pty", "--rate", "0"}, io);
+  const std::string slave = read_first_line(sim.stdout_pipe);
+  ASSERT_EQ(slave.rfind("/dev/pts/", 0), 0u) << slave;
+  {
+    const int fd = ::open(slave.c_str(), O_RDONLY | O_NOCTTY);
+    ASSERT_GE(fd, 0);
+    std::array<std::uint8_t, 4096> chunk{};
+    EXPECT_GT(::read(fd, chunk.data(), chunk.size()), 0);
+    ::close(fd);  // the reader goes away; the sim keeps writing into a filling buffer
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  // A spinning writer is always runnable ('R'); a waiting one sleeps ('S').
+  int running = 0;
+  for (int i = 0; i < 20; ++i) {
+    running += process_state(sim.pid) == 'R' ? 1 : 0;
+    std::this_thread::sleep_for(std::chrono::milliseconds(25));
+  }
+  EXPECT_LE(running, 3);
+  // A new reader still gets data (the sim waited, it did not give up).
+  {
+    const int fd = ::open(slave.c_str(), O_RDONLY | O_NOCTTY);
+    ASSERT_GE(fd, 0);
+    std::array<std::uint8_t, 4096> chunk{};
+    pollfd p{fd, POLLIN, 0};
+    EXPECT_EQ(::poll(&p, 1, 5000), 1);
+    EXPECT_GT(::read(fd, chunk.data(), chunk.size()), 0);
+    ::close(fd);
+  }
+  ::kill(sim.pid, SIGINT);
+  EXPECT_EQ(wait_for(sim, std::chrono::seconds(10)), 0);
+  ::close(sim.stdout_pipe);
+}
+
+TEST_F(SimProcess, TruthFileSetsTheModel) {
+  {
+    std::ofstream truth(path("truth.json"));
+    truth << R"({"K": [[0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.01]], "b": [100, -50, 25]})";
+  }
+  ASSERT_EQ(run({kSim, "--rate", "0", "--count", "500", "--noise", "0", "--truth",
+                 path("truth.json"), "--format", "ascii", "--output", path("capture.txt"),
+                 "--samples-out", path("sent.txt")}),
+            0);
+  for (const Sent& s : read_sent(path("sent.txt"))) {
+    const double dx = s.xyz[0] - 100, dy = s.xyz[1] + 50, dz = s.xyz[2] - 25;
+    // |K (m - b)| = 1 means a radius of 100 counts, give or take the rounding.
+    EXPECT_NEAR(std::sqrt(dx * dx + dy * dy + dz * dz), 100.0, 1.0);
+  }
+}
+
+TEST_F(SimProcess, CommandLineErrorsAreExitStatusTwoWithAMessage) {
+  const std::vector<std::pair<std::vector<std::string>, const char*>> cases = {
+      {{kSim, "--rate", "abc"}, "--rate"},
+      {{kSim, "--faults", "foo=1"}, "foo"},
+      {{kSim, "--format", "auto"}, "--format"},
+      {{kSim, "--truth", "/nonexistent/truth.json"}, "truth"},
+      {{kSim, "--cap", "0"}, "cap"},
+      {{kSim, "--bogus"}, "--bogus"},
+      {{kMagcal, "decode"}, "no input"},
+      {{kMagcal, "decode", "--format", "nmea", "x"}, "--format"},
+      {{kMagcal, "decode", "--units", "gauss", "x"}, "--units"},
+      {{kMagcal, "decode", "/nonexistent/capture.bin"}, "cannot open"},
+  };
+  for (const auto& [argv, mention] : cases) {
+    SCOPED_TRACE(argv[1]);
+    SpawnOptions io;
+    io.stdout_path = path("out.txt");
+    io.stderr_path = path("err.txt");
+    EXPECT_EQ(run(argv, io), 2);
+    EXPECT_NE(read_text(path("err.txt")).find(mention), std::string::npos)
+        << read_text(path("err.txt"));
+  }
+  SpawnOptions io;
+  io.stdout_path = path("out.txt");
+  EXPECT_EQ(run({kSim, "--help"}, io), 0);
+  EXPECT_NE(read_text(path("out.txt")).find("--samples-out"), std::string::npos);
+  EXPECT_EQ(run({kSim, "--version"}, io), 0);
+  EXPECT_EQ(read_text(path("out.txt")).rfind("magcal-sim ", 0), 0u);
+  // Nothing decodable: exit status 1, counters still reported.
+  { std::ofstream(path("empty.bin")) << "nothing to see\n"; }
+  io.stderr_path = path("err.txt");
+  EXPECT_EQ(run({kMagcal, "decode", path("empty.bin")}, io), 1);
+  EXPECT_NE(read_text(path("err.txt")).find("\"bad_lines\": 1"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace magcal::testing

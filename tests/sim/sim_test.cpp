@@ -1,0 +1,250 @@
+// BridgeSimulator and its option parsing, through the real decoders.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <stdexcept>
+
+#include "magcal/protocol/decoder.hpp"
+#include "magcal/sim/simulator.hpp"
+
+namespace magcal::sim {
+namespace {
+
+using protocol::Chip;
+using protocol::Format;
+
+struct SimRun {
+  std::vector<std::uint8_t> bytes;
+  std::vector<EmittedFrame> frames;
+};
+
+SimRun simulate(const SimOptions& options, int frames) {
+  BridgeSimulator simulator(options);
+  SimRun run;
+  for (int i = 0; i < frames; ++i) run.frames.push_back(simulator.next_frame(run.bytes));
+  EXPECT_EQ(simulator.frames_emitted(), static_cast<std::uint64_t>(frames));
+  return run;
+}
+
+std::vector<protocol::Sample> decode(const SimOptions& options, const SimRun& run) {
+  protocol::DecoderOptions d;
+  d.format = options.format;
+  d.chip = options.chip;
+  auto decoder = protocol::make_decoder(d);
+  std::vector<protocol::Sample> out;
+  decoder->feed(run.bytes.data(), run.bytes.size(), out);
+  return out;
+}
+
+// C = K (m - b) for the default truth: the calibrated direction of a reading.
+std::array<double, 3> calibrated(const Truth& truth, const EmittedFrame& f) {
+  const double d[3] = {f.x - truth.b[0], f.y - truth.b[1], f.z - truth.b[2]};
+  std::array<double, 3> c{};
+  for (std::size_t r = 0; r < 3; ++r) {
+    c[r] = truth.K[r][0] * d[0] + truth.K[r][1] * d[1] + truth.K[r][2] * d[2];
+  }
+  return c;
+}
+
+double norm(const std::array<double, 3>& v) {
+  return std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+}
+
+double angle_deg(const std::array<double, 3>& a, const std::array<double, 3>& b) {
+  const double c = (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / (norm(a) * norm(b));
+  return std::acos(std::clamp(c, -1.0, 1.0)) * 180.0 / 3.14159265358979323846;
+}
+
+TEST(BridgeSimulator, SameSeedSameBytesOtherSeedOtherBytes) {
+  SimOptions o;
+  o.faults = parse_faults("corrupt=0.1,garbage=0.1,drop=0.1,overflow=0.1");
+  const SimRun a = simulate(o, 500), b = simulate(o, 500);
+  EXPECT_EQ(a.bytes, b.bytes);
+  o.seed = 2;
+  EXPECT_NE(simulate(o, 500).bytes, a.bytes);
+}
+
+TEST(BridgeSimulator, NoiselessReadingsCalibrateOntoTheUnitSphere) {
+  SimOptions o;
+  o.noise_counts = 0;
+  const SimRun run = simulate(o, 5000);
+  for (const EmittedFrame& f : run.frames) {
+    // Rounding to whole counts moves a reading by <= 0.87 counts; |K| ~ 4.8e-3 per count.
+    EXPECT_NEAR(norm(calibrated(o.truth, f)), 1.0, 0.005);
+  }
+}
+
+TEST(BridgeSimulator, FullSphereIsCoveredAndTheTurnIsSmooth) {
+  SimOptions o;
+  o.noise_counts = 0;
+  const SimRun run = simulate(o, 20000);
+  const std::array<std::array<double, 3>, 6> poles = {
+      {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}}};
+  for (const auto& pole : poles) {
+    double closest = 180;
+    for (const EmittedFrame& f : run.frames) {
+      closest = std::min(closest, angle_deg(calibrated(o.truth, f), pole));
+    }
+    EXPECT_LT(closest, 15.0);
+  }
+  // A hand turns smoothly: the mean step is near the configured 3 degrees per frame.
+  double total = 0;
+  for (std::size_t i = 1; i < run.frames.size(); ++i) {
+    total += angle_deg(calibrated(o.truth, run.frames[i]), calibrated(o.truth, run.frames[i - 1]));
+  }
+  const double mean_step = total / static_cast<double>(run.frames.size() - 1);
+  EXPECT_GT(mean_step, 1.0);
+  EXPECT_LT(mean_step, 5.0);
+}
+
+TEST(BridgeSimulator, CapKeepsDirectionsNearItsAxis) {
+  SimOptions o = parse_sim_spec("cap=30,cap-axis=1:1:0,noise=0");
+  const SimRun run = simulate(o, 10000);
+  const std::array<double, 3> axis = {1, 1, 0};
+  double widest = 0;
+  for (const EmittedFrame& f : run.frames) {
+    const double a = angle_deg(calibrated(o.truth, f), axis);
+    widest = std::max(widest, a);
+    EXPECT_LE(a, 30.0 + 0.5);  // + rounding to whole counts
+  }
+  EXPECT_GT(widest, 25.0);  // the hand reaches the rim
+}
+
+TEST(BridgeSimulator, DecodedFramesAreExactlyTheIntactOnes) {
+  for (Format format : {Format::binary, Format::ascii, Format::motioncal}) {
+    for (Chip chip : {Chip::hmc5883l, Chip::qmc5883l}) {
+      for (const char* faults : {"corrupt=0.2", "garbage=0.2", "drop=0.2", "overflow=0.2",
+                                 "corrupt=0.05,garbage=0.05,drop=0.05,overflow=0.05"}) {
+        SCOPED_TRACE(std::string(protocol::to_string(format)) + " " + protocol::to_string(chip) +
+                     " " + faults);
+        SimOptions o;
+        o.format = format;
+        o.chip = chip;
+        o.gain_code = chip == Chip::qmc5883l ? 0 : 1;
+        o.faults = parse_faults(faults);
+        const SimRun run = simulate(o, 3000);
+        std::vector<EmittedFrame> intact;
+        for (const EmittedFrame& f : run.frames) {
+          if (f.intact) intact.push_back(f);
+        }
+        const auto decoded = decode(o, run);
+        ASSERT_EQ(decoded.size(), intact.size());
+        for (std::size_t i = 0; i < intact.size(); ++i) {
+          ASSERT_EQ(decoded[i].x, intact[i].x);
+          ASSERT_EQ(decoded[i].y, intact[i].y);
+          ASSERT_EQ(decoded[i].z, intact[i].z);
+          if (format == Format::binary) {
+            ASSERT_EQ(decoded[i].sequence, intact[i].sequence);
+          }
+        }
+      }
+    }
+  }
+}
+
+TEST(BridgeSimulator, BinaryFramesCarryTheGain) {
+  SimOptions o = parse_sim_spec("gain=5,noise=0");
+  const SimRun run = simulate(o, 10);
+  ASSERT_GE(run.bytes.size(), 16u);
+  EXPECT_EQ(run.bytes[7], 5);  // frame.h: the gain code at offset 7
+  protocol::DecoderOptions d;
+  d.format = Format::binary;
+  d.units = protocol::Units::microtesla;
+  auto decoder = protocol::make_decoder(d);
+  std::vector<protocol::Sample> out;
+  decoder->feed(run.bytes.data(), run.bytes.size(), out);
+  ASSERT_EQ(out.size(), 10u);
+  EXPECT_DOUBLE_EQ(out[0].x, run.frames[0].x * 100.0 / 390);  // gain 5: 390 LSB/gauss
+}
+
+TEST(SimSpec, ParsesEveryKey) {
+  const SimOptions o = parse_sim_spec(
+      "rate=160,noise=2,cap=60,cap-axis=0:1:0,corrupt=0.05,garbage=0.01,drop=0.02,overflow=0.03,"
+      "format=ascii,chip=qmc5883l,gain=1,count=10,seed=7,turn=5");
+  EXPECT_EQ(o.rate_hz, 160);
+  EXPECT_EQ(o.noise_counts, 2);
+  EXPECT_EQ(o.cap_deg, 60);
+  EXPECT_EQ(o.cap_axis[1], 1);
+  EXPECT_EQ(o.faults.corrupt, 0.05);
+  EXPECT_EQ(o.faults.garbage, 0.01);
+  EXPECT_EQ(o.faults.drop, 0.02);
+  EXPECT_EQ(o.faults.overflow, 0.03);
+  EXPECT_EQ(o.format, Format::ascii);
+  EXPECT_EQ(o.chip, Chip::qmc5883l);
+  EXPECT_EQ(o.gain_code, 1);
+  EXPECT_EQ(o.count, 10u);
+  EXPECT_EQ(o.seed, 7u);
+  EXPECT_EQ(o.turn_deg_per_frame, 5);
+  for (const char* empty : {"", "sim", "sim:"}) {
+    const SimOptions d = parse_sim_spec(empty);
+    EXPECT_EQ(d.rate_hz, 75);
+    EXPECT_EQ(d.format, Format::binary);
+    EXPECT_FALSE(d.count.has_value());
+  }
+  EXPECT_EQ(parse_sim_spec("sim:rate=10").rate_hz, 10);
+}
+
+TEST(SimSpec, BadKeysAndValuesAreClearErrors) {
+  const std::vector<std::pair<const char*, const char*>> cases = {
+      {"rate=abc", "rate"},
+      {"rate=-1", "rate"},
+      {"foo=1", "unknown key 'foo'"},
+      {"corrupt=1.5", "corrupt"},
+      {"cap=0", "cap"},
+      {"cap=200", "cap"},
+      {"format=auto", "format"},
+      {"chip=lsm303", "chip"},
+      {"gain=8", "gain"},
+      {"cap-axis=0:0:0", "cap-axis"},
+      {"cap-axis=1:2", "cap-axis"},
+      {"noise=-1", "noise"},
+      {"rate", "key=value"},
+      {"count=-3", "count"},
+      {"seed=1.5", "seed"},
+      {"turn=0", "turn"},
+      {"truth=/nonexistent/truth.json", "truth"},
+      {"noise=nan", "noise"},
+      {"rate=1e999", "rate"},
+  };
+  for (const auto& [spec, mention] : cases) {
+    SCOPED_TRACE(spec);
+    try {
+      parse_sim_spec(spec);
+      ADD_FAILURE() << "accepted";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(mention), std::string::npos) << e.what();
+    }
+  }
+}
+
+TEST(SimSpec, TruthJson) {
+  const Truth t =
+      parse_truth_json(R"({"K": [[0.01, 0, 0], [0, 0.02, 0], [0, 0, 0.03]], "b": [1, 2, 3]})");
+  EXPECT_EQ(t.K[1][1], 0.02);
+  EXPECT_EQ(t.b[2], 3);
+  for (const char* bad :
+       {R"({"K": [[1,0,0],[0,1,0],[0,0,0]], "b": [0,0,0]})",  // singular
+        R"({"K": [[1,0,0],[0,1,0]], "b": [0,0,0]})", R"({"K": [[1,0,0],[0,1,0],[0,0,1]]})",
+        R"({"K": [[1,0,0],[0,"x",0],[0,0,1]], "b": [0,0,0]})", "not json", "[]"}) {
+    SCOPED_TRACE(bad);
+    EXPECT_THROW(parse_truth_json(bad), std::invalid_argument);
+  }
+}
+
+TEST(SimSpec, FaultsList) {
+  const Faults f = parse_faults("corrupt=0.5,overflow=1");
+  EXPECT_EQ(f.corrupt, 0.5);
+  EXPECT_EQ(f.overflow, 1);
+  EXPECT_EQ(f.garbage, 0);
+  EXPECT_THROW(parse_faults("noise=1"), std::invalid_argument);
+  EXPECT_THROW(parse_faults("drop=-0.1"), std::invalid_argument);
+}
+
+TEST(BridgeSimulator, RejectsAutomaticFormat) {
+  SimOptions o;
+  o.format = Format::automatic;
+  EXPECT_THROW(BridgeSimulator{o}, std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace magcal::sim
