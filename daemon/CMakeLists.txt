@@ -29,3 +29,14 @@ add_executable(magcald src/main.cpp)
 target_link_libraries(magcald PRIVATE magcald_core magcal_warnings)
 
 install(TARGETS magcald RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# The unit, the udev rule and the example config. The unit names the installed binary and config.
+file(READ "${PROJECT_SOURCE_DIR}/systemd/magcald.service" _magcald_unit)
+string(REPLACE "/usr/local/bin/magcald" "${CMAKE_INSTALL_FULL_BINDIR}/magcald" _magcald_unit "${_magcald_unit}")
+string(REPLACE "/etc/magcal/magcald.conf" "${CMAKE_INSTALL_FULL_SYSCONFDIR}/magcal/magcald.conf"
+       _magcald_unit "${_magcald_unit}")
+file(GENERATE OUTPUT "${CMAKE_CURRENT_BINARY_DIR}/magcald.service" CONTENT "${_magcald_unit}")
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${PROJECT_SOURCE_DIR}/systemd/magcald.service")
+install(FILES "${CMAKE_CURRENT_BINARY_DIR}/magcald.service" DESTINATION lib/systemd/system)
+install(FILES "${PROJECT_SOURCE_DIR}/systemd/99-magcal.rules" DESTINATION lib/udev/rules.d)
+install(FILES "${PROJECT_SOURCE_DIR}/systemd/magcald.conf" DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/magcal)

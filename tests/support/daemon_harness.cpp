@@ -58,6 +58,8 @@ TempDir::~TempDir() {
 PtyPair::PtyPair() {
   if (openpty(&master_fd_, &slave_fd_, nullptr, nullptr, nullptr) != 0) throw_errno("openpty");
   for (int fd : {master_fd_, slave_fd_}) {
+    // Not inherited by the daemon: a child holding the master would keep the "cable" plugged in.
+    fcntl(fd, F_SETFD, FD_CLOEXEC);
     struct termios tio {};
     if (tcgetattr(fd, &tio) != 0) throw_errno("tcgetattr");
     cfmakeraw(&tio);
@@ -175,6 +177,8 @@ void DaemonProcess::start() {
       dup2(fd, STDOUT_FILENO);
       dup2(fd, STDERR_FILENO);
     }
+    // Only stdio reaches the daemon: no stray pty or socket of the test process.
+    for (int other = 3; other < 1024; ++other) ::close(other);
     for (auto& entry : env) putenv(entry.data());
     execv(argv[0], argv.data());
     _exit(127);

@@ -1,0 +1,20 @@
+# magcald end to end: the real binary, real ptys, real HTTP (tests/support's harness), plus unit
+# tests of the config parser and the state-dir files.
+add_executable(daemon_e2e_test e2e_test.cpp)
+target_link_libraries(daemon_e2e_test PRIVATE magcal_test_support magcal_sim magcal_protocol
+  GTest::gtest_main magcal_warnings util)
+gtest_discover_tests(daemon_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
+
+add_executable(daemon_unit_test unit_test.cpp)
+target_link_libraries(daemon_unit_test PRIVATE magcald_core GTest::gtest_main magcal_warnings)
+gtest_discover_tests(daemon_unit_test DISCOVERY_TIMEOUT 30)
+
+# The unit's hardening, measured by systemd itself; fails above an exposure of 2.0.
+find_program(SYSTEMD_ANALYZE systemd-analyze)
+if(SYSTEMD_ANALYZE)
+  add_test(NAME systemd_unit_exposure
+    COMMAND ${CMAKE_COMMAND} -DANALYZE=${SYSTEMD_ANALYZE}
+            -DUNIT=${PROJECT_SOURCE_DIR}/systemd/magcald.service -DLIMIT=2.0
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/check_exposure.cmake)
+  set_tests_properties(systemd_unit_exposure PROPERTIES LABELS no_sanitizer)
+endif()

@@ -1,0 +1,497 @@
+// magcald end to end: the real daemon binary reading a real pty (the test plays the bridge with
+// BridgeSimulator frames written into the master), driven over real HTTP.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/mount.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "daemon_harness.hpp"
+#include "magcal/sim/simulator.hpp"
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using magcal::testing::DaemonConfig;
+using magcal::testing::DaemonProcess;
+using magcal::testing::PtyPair;
+using magcal::testing::TempDir;
+using magcal::testing::wait_until;
+using nlohmann::json;
+
+namespace {
+
+// A bridge: frames of the simulated sensor (thesis K_m, b_m; full sphere) into a pty master.
+class Bridge {
+ public:
+  explicit Bridge(std::uint64_t seed = 1) : simulator_(options(seed)) {}
+  void send(PtyPair& pty, int frames) {
+    std::vector<std::uint8_t> bytes;
+    for (int i = 0; i < frames; ++i) simulator_.next_frame(bytes);
+    pty.write(bytes);
+  }
+
+ private:
+  static magcal::sim::SimOptions options(std::uint64_t seed) {
+    magcal::sim::SimOptions o;
+    o.seed = seed;
+    return o;
+  }
+  magcal::sim::BridgeSimulator simulator_;
+};
+
+std::uint64_t session_samples(const DaemonProcess& daemon) {
+  const json status = daemon.status();
+  if (!status.is_object() || !status["session"].is_object()) return 0;
+  return status["session"]["samples"].get<std::uint64_t>();
+}
+
+bool connected(const DaemonProcess& daemon) {
+  const json status = daemon.status();
+  return status.is_object() && status["device"]["connected"] == true;
+}
+
+void start_healthy(DaemonProcess& daemon) {
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+}
+
+// Starts a daemon on `device`, waits until it has the device open.
+std::unique_ptr<DaemonProcess> daemon_on(const std::string& device,
+                                         std::vector<std::string> extra = {},
+                                         fs::path state_dir = {}) {
+  DaemonConfig config;
+  config.args = {"--device", device, "--format", "binary"};
+  config.args.insert(config.args.end(), extra.begin(), extra.end());
+  config.state_dir = std::move(state_dir);
+  auto daemon = std::make_unique<DaemonProcess>(config);
+  daemon->start();
+  EXPECT_TRUE(daemon->wait_healthy()) << daemon->log_text();
+  EXPECT_TRUE(wait_until([&] { return connected(*daemon); }, 5s)) << daemon->log_text();
+  return daemon;
+}
+
+int exit_code(int wait_status) {
+  return WIFEXITED(wait_status) ? WEXITSTATUS(wait_status) : -1;
+}
+
+}  // namespace
+
+TEST(Daemon, CollectStopFitResultAndTheErrorPaths) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path());
+  // Nothing yet: 404 for the result, 409 for stop and fit.
+  EXPECT_EQ(daemon->get("/result").status, 404);
+  EXPECT_EQ(daemon->get("/samples").status, 404);
+  EXPECT_EQ(daemon->post("/stop").status, 409);
+  EXPECT_EQ(daemon->post("/fit").status, 409);
+  EXPECT_EQ(daemon->get("/status").json()["state"], "idle");
+  // Bad bodies: 400 with the JSON error shape.
+  const auto bad = daemon->post("/start", R"({"max_samples": -5})");
+  EXPECT_EQ(bad.status, 400);
+  EXPECT_TRUE(bad.json()["error"]["message"].is_string());
+  EXPECT_EQ(daemon->post("/start", R"({"lable": "typo"})").status, 400);
+  EXPECT_EQ(daemon->post("/start", R"({"auto_stop_coverage": 1.5})").status, 400);
+
+  const auto started = daemon->post("/start", R"({"label": "rig 3"})");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  EXPECT_EQ(started.json()["label"], "rig 3");
+  EXPECT_EQ(started.json()["state"], "collecting");
+  const auto again = daemon->post("/start");
+  EXPECT_EQ(again.status, 409);
+  EXPECT_EQ(again.json()["error"]["code"], "ALREADY_COLLECTING");
+
+  // Too few samples to fit: 422 with the refusal, allowed while collecting.
+  Bridge bridge;
+  bridge.send(pty, 3);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 3; }, 5s));
+  const auto refused = daemon->post("/fit");
+  EXPECT_EQ(refused.status, 422) << refused.body;
+  EXPECT_TRUE(refused.json()["error"]["code"].is_string());
+
+  bridge.send(pty, 797);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 800; }, 10s))
+      << daemon->status().dump();
+  const auto stopped = daemon->post("/stop");
+  ASSERT_EQ(stopped.status, 200);
+  EXPECT_EQ(stopped.json()["samples"], 800);
+  EXPECT_EQ(stopped.json()["stop_reason"], "requested");
+  EXPECT_GT(stopped.json()["coverage"]["fraction"].get<double>(), 0.5);
+
+  EXPECT_EQ(daemon->post("/fit", R"({"model": "ellipse"})").status, 400);
+  const auto fitted = daemon->post("/fit", R"({"model": "full", "form": "upper"})");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  const json result = fitted.json();
+  // The thesis's hard iron b_m = (-63.16, -209.61, -38.62) counts, recovered from 800 noisy frames.
+  EXPECT_NEAR(result["calibration"]["b"][0].get<double>(), -63.16, 2.0);
+  EXPECT_NEAR(result["calibration"]["b"][1].get<double>(), -209.61, 2.0);
+  EXPECT_NEAR(result["calibration"]["b"][2].get<double>(), -38.62, 2.0);
+  EXPECT_EQ(daemon->get("/result").json(), result);
+  EXPECT_EQ(daemon->get("/sessions/" + id + "/result").json(), result);
+  const auto c_export = daemon->get("/result?format=c");
+  EXPECT_EQ(c_export.status, 200);
+  EXPECT_NE(c_export.body.find("mag_b"), std::string::npos);
+  EXPECT_EQ(daemon->get("/result?format=pdf").status, 400);
+
+  const json status = daemon->status();
+  EXPECT_EQ(status["state"], "stopped");
+  EXPECT_EQ(status["latest_result"]["session_id"], id);
+  EXPECT_EQ(status["latest_result"]["result_seq"], 1);
+  EXPECT_EQ(status["counters"]["frames_ok"], 800);
+  EXPECT_EQ(status["counters"]["sequence_gaps"], 0);
+  EXPECT_EQ(daemon->get("/sessions").json()["sessions"][0]["id"], id);
+  EXPECT_EQ(daemon->get("/sessions/" + id).json()["has_result"], true);
+  EXPECT_EQ(daemon->get("/sessions/nope").status, 404);
+  EXPECT_EQ(daemon->get("/sessions/nope/result").status, 404);
+  const auto samples = daemon->get("/samples");
+  EXPECT_EQ(samples.body.rfind("x,y,z\n", 0), 0u);
+  EXPECT_EQ(std::count(samples.body.begin(), samples.body.end(), '\n'), 801);
+  const auto metrics = daemon->get("/metrics").body;
+  EXPECT_NE(metrics.find("magcal_frames_ok_total 800\n"), std::string::npos) << metrics;
+  EXPECT_NE(metrics.find("magcal_device_connected 1\n"), std::string::npos);
+  EXPECT_NE(metrics.find("magcal_storage_ok 1\n"), std::string::npos);
+}
+
+TEST(Daemon, ResultAndSamplesIdenticalAfterRestart) {
+  PtyPair pty;
+  TempDir state("magcald-state");
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  Bridge bridge(7);
+  bridge.send(pty, 600);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 10s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const auto fitted = daemon->post("/fit");
+  ASSERT_EQ(fitted.status, 200);
+  const auto samples_before = daemon->get("/samples").body;
+  const auto sessions_before = daemon->get("/sessions").json();
+  daemon->send_signal(SIGTERM);
+  const auto status = daemon->wait_exit(5s);
+  ASSERT_TRUE(status);
+  EXPECT_EQ(exit_code(*status), 0) << daemon->log_text();
+
+  daemon->start();
+  ASSERT_TRUE(daemon->wait_healthy()) << daemon->log_text();
+  EXPECT_EQ(daemon->get("/result").json(), fitted.json());
+  EXPECT_EQ(daemon->get("/samples").body, samples_before);
+  EXPECT_EQ(daemon->get("/sessions").json(), sessions_before);
+  EXPECT_EQ(daemon->status()["latest_result"]["result_seq"], 1);
+  // The next fit gets the next sequence number.
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  EXPECT_EQ(daemon->status()["latest_result"]["result_seq"], 2);
+}
+
+TEST(Daemon, SigtermMidSessionExitsCleanlyAndLosesNothing) {
+  PtyPair pty;
+  TempDir state("magcald-state");
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  Bridge bridge;
+  bridge.send(pty, 450);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 450; }, 10s));
+  daemon->send_signal(SIGTERM);
+  const auto status = daemon->wait_exit(2s);  // the unit's promise: out within 2 s
+  ASSERT_TRUE(status) << "still running 2 s after SIGTERM";
+  EXPECT_EQ(exit_code(*status), 0) << daemon->log_text();
+
+  daemon->start();
+  ASSERT_TRUE(daemon->wait_healthy()) << daemon->log_text();
+  const json session = daemon->status()["session"];
+  EXPECT_EQ(session["samples"], 450);
+  EXPECT_EQ(session["state"], "stopped");
+  EXPECT_EQ(session["stop_reason"], "daemon_restart");
+}
+
+TEST(Daemon, Kill9LosesAtMostOneSecondOfSamples) {
+  PtyPair pty;
+  TempDir state("magcald-state");
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  // Stream at 160 Hz (the HMC5883L's fastest single-measurement rate) from a thread.
+  constexpr int kRateHz = 160;
+  std::atomic<bool> streaming{true};
+  std::atomic<int> sent{0};
+  std::thread streamer([&] {
+    Bridge bridge;
+    auto next = std::chrono::steady_clock::now();
+    while (streaming) {
+      bridge.send(pty, 1);
+      ++sent;
+      next += std::chrono::microseconds(1'000'000 / kRateHz);
+      std::this_thread::sleep_until(next);
+    }
+  });
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) >= 400; }, 10s));
+  const std::uint64_t seen_before_kill = session_samples(*daemon);
+  daemon->kill9();
+  streaming = false;
+  streamer.join();
+
+  daemon->start();
+  ASSERT_TRUE(daemon->wait_healthy()) << daemon->log_text();
+  const json session = daemon->status()["session"];
+  const auto recovered = session["samples"].get<std::uint64_t>();
+  EXPECT_EQ(session["stop_reason"], "daemon_restart");
+  EXPECT_LE(recovered, static_cast<std::uint64_t>(sent.load()));
+  EXPECT_GE(recovered + kRateHz, seen_before_kill)
+      << "lost more than one second: " << seen_before_kill << " seen, " << recovered << " on disk";
+}
+
+TEST(Daemon, UnplugIsSeenAtOnceCostsNoCpuAndReplugResumesTheSession) {
+  TempDir dir("magcald-link");
+  const fs::path link = dir.path() / "bridge";
+  auto pty = std::make_unique<PtyPair>();
+  fs::create_symlink(pty->slave_path(), link);
+  auto daemon = daemon_on(link.string());
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201);
+  Bridge bridge;
+  bridge.send(*pty, 200);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 200; }, 10s));
+
+  pty->close_master();  // the cable is pulled
+  EXPECT_TRUE(wait_until([&] { return !connected(*daemon); }, 2s))
+      << "still connected 2 s after the unplug";
+  const json down = daemon->status();
+  EXPECT_TRUE(down["device"]["error"].is_string());
+  const double cpu_before = daemon->cpu_seconds();
+  std::this_thread::sleep_for(2s);
+  const double cpu_used = daemon->cpu_seconds() - cpu_before;
+  EXPECT_LT(cpu_used, 0.2) << "the daemon spins while the device is away";
+  EXPECT_EQ(daemon->get("/health").status, 200);  // HTTP keeps answering
+
+  // Replug: a new pty appears at the same path (the udev symlink is repointed).
+  pty = std::make_unique<PtyPair>();
+  const fs::path temp_link = dir.path() / "bridge.new";
+  fs::create_symlink(pty->slave_path(), temp_link);
+  fs::rename(temp_link, link);
+  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 5s)) << daemon->log_text();
+  bridge.send(*pty, 100);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 300; }, 10s))
+      << daemon->status().dump();
+  const json up = daemon->status();
+  EXPECT_EQ(up["session"]["id"], started.json()["id"]);
+  EXPECT_EQ(up["session"]["state"], "collecting");
+  EXPECT_EQ(up["device"]["reconnects"], 1);
+  EXPECT_EQ(up["counters"]["frames_ok"], 300);  // cumulative over both connections
+}
+
+TEST(Daemon, DeviceAbsentAtStartIsWaitedFor) {
+  TempDir dir("magcald-link");
+  const fs::path link = dir.path() / "bridge";
+  DaemonConfig config;
+  config.args = {"--device", link.string(), "--reconnect-max", "0.2"};
+  DaemonProcess daemon(config);
+  start_healthy(daemon);
+  EXPECT_FALSE(connected(daemon));
+  EXPECT_NE(daemon.status()["device"]["error"].get<std::string>().find("No such file"),
+            std::string::npos);
+  PtyPair pty;
+  fs::create_symlink(pty.slave_path(), link);
+  EXPECT_TRUE(wait_until([&] { return connected(daemon); }, 3s));
+}
+
+TEST(Daemon, SecondDaemonOnTheSameDeviceGetsAClearError) {
+  PtyPair pty;
+  auto first = daemon_on(pty.slave_path());
+  DaemonConfig config;
+  config.args = {"--device", pty.slave_path()};
+  DaemonProcess second(config);
+  second.start();
+  const auto status = second.wait_exit(5s);
+  ASSERT_TRUE(status) << "the second daemon did not give up";
+  EXPECT_EQ(exit_code(*status), 1);
+  EXPECT_NE(second.log_text().find("in use by another process"), std::string::npos)
+      << second.log_text();
+  EXPECT_TRUE(connected(*first));
+}
+
+TEST(Daemon, ConfigFileErrorsAreNamedAndFlagsOverrideTheFile) {
+  TempDir dir("magcald-conf");
+  const fs::path conf = dir.path() / "magcald.conf";
+  std::ofstream(conf) << "# test\nstale-after = 0.3\nbaud = 9600x\n";
+  DaemonConfig config;
+  config.args = {"--config", conf.string()};
+  DaemonProcess bad(config);
+  bad.start();
+  const auto status = bad.wait_exit(5s);
+  ASSERT_TRUE(status);
+  EXPECT_EQ(exit_code(*status), 2);
+  EXPECT_NE(bad.log_text().find(conf.string() + ":3: bad value '9600x' for 'baud'"),
+            std::string::npos)
+      << bad.log_text();
+
+  // The file names a device that is not there; the flag's device wins.
+  PtyPair pty;
+  std::ofstream(conf) << "device = /nonexistent/tty\nstale-after = 0.3\n";
+  DaemonConfig good_config;
+  good_config.args = {"--config", conf.string(), "--device", pty.slave_path()};
+  DaemonProcess good(good_config);
+  start_healthy(good);
+  EXPECT_TRUE(wait_until([&] { return connected(good); }, 5s));
+  EXPECT_EQ(good.status()["device"]["path"], pty.slave_path());
+  // And the file's stale-after took effect: nothing was sent, so it turns stale fast.
+  EXPECT_TRUE(wait_until([&] { return good.status()["device"]["stale"] == true; }, 3s));
+}
+
+TEST(Daemon, SilentDeviceIsStaleUntilItSendsAgain) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {"--stale-after", "0.3"});
+  ASSERT_TRUE(wait_until([&] { return daemon->status()["device"]["stale"] == true; }, 3s));
+  Bridge bridge;
+  bridge.send(pty, 5);
+  EXPECT_TRUE(wait_until([&] { return daemon->status()["device"]["stale"] == false; }, 2s));
+  EXPECT_TRUE(wait_until([&] { return daemon->status()["device"]["stale"] == true; }, 3s));
+  EXPECT_NE(daemon->get("/metrics").body.find("magcal_device_stale 1"), std::string::npos);
+}
+
+TEST(Daemon, UnwritableStateDirIsReportedAndCollectionGoesOnInMemory) {
+  TempDir dir("magcald-state");
+  const fs::path not_a_dir = dir.path() / "state";
+  std::ofstream(not_a_dir) << "a file where the state dir should be\n";
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, not_a_dir);
+  const json storage = daemon->status()["storage"];
+  EXPECT_EQ(storage["ok"], false);
+  EXPECT_TRUE(storage["error"].is_string());
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  Bridge bridge;
+  bridge.send(pty, 400);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 400; }, 10s));
+  EXPECT_EQ(daemon->post("/stop").status, 200);
+  EXPECT_EQ(daemon->post("/fit").status, 200);
+  EXPECT_EQ(daemon->status()["storage"]["ok"], false);
+  EXPECT_NE(daemon->get("/metrics").body.find("magcal_storage_ok 0"), std::string::npos);
+}
+
+TEST(Daemon, FullDiskIsReportedAndCollectionGoesOnInMemory) {
+  TempDir dir("magcald-full");
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  // A 64 KiB tmpfs fills within seconds. Mounting needs CAP_SYS_ADMIN; where that is missing
+  // the same failure is provoked by replacing the session's directory, so the writes of
+  // session.json fail instead (ENOTDIR).
+  const bool mounted = ::mount("tmpfs", state.c_str(), "tmpfs", 0, "size=64k") == 0;
+  PtyPair pty;
+  {
+    auto daemon = daemon_on(pty.slave_path(), {}, state);
+    const auto started = daemon->post("/start");
+    ASSERT_EQ(started.status, 201);
+    Bridge bridge;
+    constexpr int kFrames = 6000;  // ~ 6000 lines of ~20 bytes: twice the tmpfs
+    if (!mounted) {
+      const fs::path session_dir = state / "sessions" / started.json()["id"].get<std::string>();
+      fs::remove_all(session_dir);
+      std::ofstream(session_dir) << "not a directory\n";
+    }
+    for (int sent = 0; sent < kFrames; sent += 500) {
+      bridge.send(pty, 500);
+      ASSERT_TRUE(
+          wait_until([&] { return session_samples(*daemon) == std::uint64_t(sent + 500); }, 10s));
+    }
+    ASSERT_EQ(daemon->post("/stop").status, 200);
+    const json storage = daemon->status()["storage"];
+    EXPECT_EQ(storage["ok"], false) << storage.dump();
+    EXPECT_TRUE(storage["error"].is_string());
+    EXPECT_EQ(daemon->status()["session"]["samples"], kFrames);
+    EXPECT_EQ(daemon->post("/fit").status, 200);
+    EXPECT_TRUE(daemon->running());
+  }
+  if (mounted) ::umount2(state.c_str(), MNT_DETACH);
+}
+
+TEST(Daemon, DamagedStateFilesAreSetAsideNotFatal) {
+  TempDir state("magcald-state");
+  PtyPair pty;
+  std::string id;
+  {
+    auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+    id = daemon->post("/start").json()["id"];
+    Bridge bridge;
+    bridge.send(pty, 100);
+    ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 100; }, 10s));
+    ASSERT_EQ(daemon->post("/stop").status, 200);
+    daemon->kill9();
+  }
+  const fs::path session_dir = state.path() / "sessions" / id;
+  std::ofstream(session_dir / "session.json") << "{\"id\": 12, \"state\": [";
+  std::ofstream(session_dir / "samples.csv", std::ios::app) << "1,2,three\n4,5";
+  DaemonConfig config;
+  config.args = {"--device", pty.slave_path()};
+  config.state_dir = state.path();
+  DaemonProcess daemon(config);
+  start_healthy(daemon);
+  const json status = daemon.status();
+  EXPECT_EQ(status["session"]["id"], id);
+  EXPECT_EQ(status["session"]["samples"], 100);
+  EXPECT_EQ(status["storage"]["torn_lines_dropped"], 1);
+  EXPECT_EQ(status["storage"]["set_aside"].size(), 2u) << status["storage"].dump();
+  EXPECT_NE(daemon.log_text().find("set aside"), std::string::npos);
+  bool found_corrupt = false;
+  for (const auto& entry : fs::directory_iterator(session_dir))
+    found_corrupt |= entry.path().filename().string().rfind("session.json.corrupt-", 0) == 0;
+  EXPECT_TRUE(found_corrupt);
+}
+
+TEST(Daemon, TellsSystemdReadyStatusAndWatchdog) {
+  TempDir dir("magcald-notify");
+  const fs::path socket_path = dir.path() / "notify.sock";
+  const int fd = socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+  ASSERT_GE(fd, 0);
+  struct sockaddr_un address {};
+  address.sun_family = AF_UNIX;
+  std::snprintf(address.sun_path, sizeof address.sun_path, "%s", socket_path.c_str());
+  ASSERT_EQ(bind(fd, reinterpret_cast<struct sockaddr*>(&address), sizeof address), 0);
+  struct timeval timeout = {0, 200'000};
+  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &timeout, sizeof timeout);
+
+  DaemonConfig config;
+  config.args = {"--device", "sim:rate=50"};
+  config.env = {"NOTIFY_SOCKET=" + socket_path.string(), "WATCHDOG_USEC=400000"};
+  DaemonProcess daemon(config);
+  start_healthy(daemon);
+  std::string all;
+  wait_until(
+      [&] {
+        char buffer[512];
+        const ssize_t n = recv(fd, buffer, sizeof buffer, 0);
+        if (n > 0) all += std::string(buffer, static_cast<std::size_t>(n)) + "\n";
+        return all.find("WATCHDOG=1") != std::string::npos &&
+               all.find("STATUS=device sim:rate=50 connected") != std::string::npos;
+      },
+      5s);
+  ::close(fd);
+  EXPECT_NE(all.find("READY=1"), std::string::npos) << all;
+  EXPECT_NE(all.find("WATCHDOG=1"), std::string::npos) << all;
+  EXPECT_NE(all.find("STATUS=device sim:rate=50 connected"), std::string::npos) << all;
+}
+
+TEST(Daemon, BuiltInSimulatorStreamsThroughThePty) {
+  DaemonConfig config;
+  config.args = {"--device", "sim:rate=200,seed=3"};
+  DaemonProcess daemon(config);
+  start_healthy(daemon);
+  ASSERT_EQ(daemon.post("/start", R"({"max_samples": 300})").status, 201);
+  ASSERT_TRUE(wait_until([&] { return daemon.status()["state"] == "stopped"; }, 10s));
+  const json status = daemon.status();
+  EXPECT_EQ(status["session"]["stop_reason"], "max_samples");
+  EXPECT_EQ(status["session"]["samples"], 300);
+  EXPECT_EQ(status["device"]["format"], "binary");  // detected by --format auto
+  EXPECT_EQ(status["counters"]["sequence_gaps"], 0);
+  EXPECT_EQ(daemon.post("/fit").status, 200);
+  // A bad sim spec is a configuration error.
+  DaemonConfig bad_config;
+  bad_config.args = {"--device", "sim:rate=fast"};
+  DaemonProcess bad(bad_config);
+  bad.start();
+  const auto exit_status = bad.wait_exit(5s);
+  ASSERT_TRUE(exit_status);
+  EXPECT_EQ(exit_code(*exit_status), 2) << bad.log_text();
+}

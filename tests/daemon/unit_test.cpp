@@ -1,0 +1,287 @@
+// magcald's pieces without a process: the config parser, the state-dir files and SessionStore's
+// reload of what a crash leaves behind. Real files in a temp dir.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "options.hpp"
+#include "session_store.hpp"
+#include "storage.hpp"
+
+namespace fs = std::filesystem;
+using namespace magcal::daemon;
+
+namespace {
+
+struct TempDir {
+  fs::path path;
+  TempDir() {
+    char pattern[] = "/tmp/magcald-unit-XXXXXX";
+    path = mkdtemp(pattern);
+  }
+  ~TempDir() { fs::remove_all(path); }
+};
+
+void write_text(const fs::path& path, const std::string& text) {
+  std::ofstream(path, std::ios::binary) << text;
+}
+
+std::string read_text(const fs::path& path) {
+  return storage::read_small_file(path).value_or("");
+}
+
+std::vector<magcal::protocol::Sample> ring(int count, double radius = 200) {
+  std::vector<magcal::protocol::Sample> samples;
+  for (int i = 0; i < count; ++i) {
+    // A spiral over the whole sphere, so coverage and a sphere fit have something to see.
+    const double z = -1 + 2 * (i + 0.5) / count;
+    const double phi = i * 2.399963;  // golden angle, rad
+    const double r = std::sqrt(1 - z * z);
+    samples.push_back({radius * r * std::cos(phi) - 60, radius * r * std::sin(phi) - 200,
+                       radius * z - 40, std::nullopt});
+  }
+  return samples;
+}
+
+}  // namespace
+
+TEST(Options, DefaultsAreTheDocumentedOnes) {
+  const Options o = parse_options({});
+  EXPECT_EQ(o.device, "sim");
+  EXPECT_EQ(o.baud, 115200);
+  EXPECT_EQ(o.listen_host, "127.0.0.1");
+  EXPECT_EQ(o.listen_port, 8750);
+  EXPECT_EQ(o.state_dir, "/var/lib/magcal");
+  EXPECT_EQ(o.reconnect_max.count(), 2000);
+  EXPECT_EQ(o.stale_after.count(), 2000);
+}
+
+TEST(Options, FlagsInBothSpellings) {
+  const Options o = parse_options({"--device", "/dev/ttyUSB0", "--baud=57600", "--listen",
+                                   "[::1]:9000", "--stale-after", "0.5", "--format", "ascii"});
+  EXPECT_EQ(o.device, "/dev/ttyUSB0");
+  EXPECT_EQ(o.baud, 57600);
+  EXPECT_EQ(o.listen_host, "::1");
+  EXPECT_EQ(o.listen_port, 9000);
+  EXPECT_EQ(o.stale_after.count(), 500);
+  EXPECT_EQ(o.format, magcal::protocol::Format::ascii);
+}
+
+TEST(Options, BadFlagsAreNamed) {
+  auto message = [](std::vector<std::string> args) {
+    try {
+      parse_options(args);
+    } catch (const OptionsError& error) {
+      return std::string(error.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(message({"--bogus", "1"}).find("unknown option '--bogus'"), std::string::npos);
+  EXPECT_NE(message({"--baud", "12345"}).find("standard baud rate"), std::string::npos);
+  EXPECT_NE(message({"--listen", "nohost"}).find("HOST:PORT"), std::string::npos);
+  EXPECT_NE(message({"--stale-after", "nan"}).find("stale-after"), std::string::npos);
+  EXPECT_NE(message({"--device"}).find("needs a value"), std::string::npos);
+}
+
+TEST(Options, ConfigFileAppliesAndFlagsOverride) {
+  TempDir dir;
+  const fs::path file = dir.path / "magcald.conf";
+  write_text(file,
+             "# comment\n\ndevice = /dev/ttyACM0  # trailing comment\nbaud = 9600\n"
+             "chip = qmc5883l\nlisten = 0.0.0.0:8000\n");
+  const Options o = parse_options({"--config", file.string(), "--baud", "230400"});
+  EXPECT_EQ(o.device, "/dev/ttyACM0");
+  EXPECT_EQ(o.baud, 230400);  // the flag wins
+  EXPECT_EQ(o.chip, magcal::protocol::Chip::qmc5883l);
+  EXPECT_EQ(o.listen_host, "0.0.0.0");
+}
+
+TEST(Options, ConfigFileErrorsNameFileAndLine) {
+  TempDir dir;
+  const fs::path file = dir.path / "bad.conf";
+  write_text(file, "device = sim\n\nbogus = 1\n");
+  try {
+    parse_options({"--config", file.string()});
+    FAIL() << "no error";
+  } catch (const OptionsError& error) {
+    EXPECT_NE(std::string(error.what()).find(file.string() + ":3: unknown key 'bogus'"),
+              std::string::npos)
+        << error.what();
+  }
+  write_text(file, "baud = fast\n");
+  try {
+    parse_options({"--config", file.string()});
+    FAIL() << "no error";
+  } catch (const OptionsError& error) {
+    EXPECT_NE(std::string(error.what()).find(":1: bad value 'fast' for 'baud'"), std::string::npos)
+        << error.what();
+  }
+  write_text(file, "just words\n");
+  EXPECT_THROW(parse_options({"--config", file.string()}), OptionsError);
+  EXPECT_THROW(parse_options({"--config", (dir.path / "missing.conf").string()}), OptionsError);
+}
+
+TEST(Storage, SampleLinesRoundTripExactly) {
+  TempDir dir;
+  const fs::path file = dir.path / "samples.csv";
+  storage::SampleLog log;
+  ASSERT_FALSE(log.open(file));
+  const std::vector<Eigen::Vector3d> samples = {
+      {-63.16, -209.61, -38.62}, {0.1 + 0.2, 1e-300, -4096}, {1.0 / 3.0, 2.0 / 3.0, 12345678.9}};
+  for (const auto& s : samples) log.append(s);
+  ASSERT_FALSE(log.flush());
+  log.close();
+  const auto loaded = storage::read_samples_csv(file);
+  ASSERT_EQ(loaded.samples.size(), samples.size());
+  for (std::size_t i = 0; i < samples.size(); ++i) EXPECT_EQ(loaded.samples[i], samples[i]);
+  EXPECT_EQ(loaded.torn_lines, 0u);
+  EXPECT_EQ(loaded.bad_lines, 0u);
+}
+
+TEST(Storage, TornLastLineIsDroppedAndCounted) {
+  TempDir dir;
+  const fs::path file = dir.path / "samples.csv";
+  write_text(file, "x,y,z\n1,2,3\n4,5,6\n7,8");
+  const auto loaded = storage::read_samples_csv(file);
+  EXPECT_EQ(loaded.samples.size(), 2u);
+  EXPECT_EQ(loaded.torn_lines, 1u);
+  EXPECT_EQ(loaded.bad_lines, 0u);
+  write_text(file, "x,y,z\n1,2,3\nnot,a,number\n4,5,6,7\n8,9,10\n");
+  const auto damaged = storage::read_samples_csv(file);
+  EXPECT_EQ(damaged.samples.size(), 2u);
+  EXPECT_EQ(damaged.bad_lines, 2u);
+}
+
+TEST(Storage, AtomicWriteReplacesAndLeavesNoTemp) {
+  TempDir dir;
+  const fs::path file = dir.path / "session.json";
+  ASSERT_FALSE(storage::write_file_atomic(file, "one"));
+  ASSERT_FALSE(storage::write_file_atomic(file, "two"));
+  EXPECT_EQ(read_text(file), "two");
+  EXPECT_FALSE(fs::exists(file.string() + ".tmp"));
+  EXPECT_TRUE(storage::write_file_atomic(dir.path / "no" / "such" / "dir", "x").has_value());
+}
+
+TEST(SessionStore, LimitsStopWithTheirReason) {
+  TempDir dir;
+  SessionStore store(dir.path);
+  store.load();
+  StartRequest request;
+  request.max_samples = 50;
+  ASSERT_TRUE(store.start(request));
+  EXPECT_FALSE(store.start({})) << "a second collecting session must be refused";
+  store.add_samples(ring(80), SessionStore::Clock::now());
+  const auto session = store.current_session_json();
+  EXPECT_EQ(session["state"], "stopped");
+  EXPECT_EQ(session["stop_reason"], "max_samples");
+  EXPECT_EQ(session["samples"], 50);
+  EXPECT_EQ(storage::read_samples_csv(dir.path / "sessions" / session["id"].get<std::string>() /
+                                      "samples.csv")
+                .samples.size(),
+            50u);
+
+  StartRequest coverage;
+  coverage.auto_stop_coverage = 0.5;
+  ASSERT_TRUE(store.start(coverage));
+  store.add_samples(ring(2000), SessionStore::Clock::now());
+  store.tick(SessionStore::Clock::now());
+  const auto covered = store.current_session_json();
+  EXPECT_EQ(covered["stop_reason"], "coverage");
+  EXPECT_GE(covered["coverage"]["fraction"].get<double>(), 0.5);
+}
+
+TEST(SessionStore, ReloadRecoversCollectingSessionAndSetsAsideDamage) {
+  TempDir dir;
+  std::string id;
+  {
+    SessionStore store(dir.path);
+    store.load();
+    id = (*store.start({}))["id"];
+    store.add_samples(ring(300), SessionStore::Clock::now());
+    store.flush();  // as the 0.5 s tick would; then the process "dies" without stopping
+    store.store_result(id, {{"quality", {{"verdict", "good"}}}, {"calibration", {}}}, "good");
+  }
+  const fs::path session_dir = dir.path / "sessions" / id;
+  // A torn last line, as kill -9 mid-write leaves it, and a damaged latest_result.json.
+  std::ofstream(session_dir / "samples.csv", std::ios::app) << "12.5,-3";
+  write_text(dir.path / "latest_result.json", "{\"result\": [tru");
+
+  SessionStore reloaded(dir.path);
+  reloaded.load();
+  const auto session = reloaded.current_session_json();
+  EXPECT_EQ(session["id"], id);
+  EXPECT_EQ(session["state"], "stopped");
+  EXPECT_EQ(session["stop_reason"], "daemon_restart");
+  EXPECT_EQ(session["samples"], 300);
+  EXPECT_EQ(session["has_result"], true);
+  const auto storage_status = reloaded.storage_json();
+  EXPECT_EQ(storage_status["torn_lines_dropped"], 1);
+  ASSERT_EQ(storage_status["set_aside"].size(), 1u);
+  EXPECT_NE(storage_status["set_aside"][0].get<std::string>().find("latest_result.json.corrupt-"),
+            std::string::npos);
+  // The latest result falls back to the session's own result.json.
+  ASSERT_TRUE(reloaded.latest_result());
+  EXPECT_EQ(reloaded.latest_result_summary()["result_seq"], 1);
+
+  // A garbage session.json does not block start-up: the session is rebuilt from its samples.
+  write_text(session_dir / "session.json", "\x01\x02 not json");
+  SessionStore again(dir.path);
+  again.load();
+  EXPECT_EQ(again.current_session_json()["samples"], 300);
+  EXPECT_EQ(again.current_session_json()["stop_reason"], "daemon_restart");
+  EXPECT_EQ(again.storage_json()["set_aside"].size(), 1u);
+  // Next session numbers continue after the old ones.
+  const auto next = again.start({});
+  ASSERT_TRUE(next);
+  EXPECT_EQ((*next)["id"].get<std::string>().substr((*next)["id"].get<std::string>().rfind('-')),
+            "-2");
+}
+
+TEST(SessionStore, ConcurrentStartStopLeavesAtMostOneCollectingAndLosesNoSample) {
+  TempDir dir;
+  SessionStore store(dir.path);
+  store.load();
+  std::atomic<bool> done{false};
+  std::atomic<std::uint64_t> fed{0};
+  std::thread feeder([&] {
+    const auto batch = ring(10);
+    while (!done) {
+      store.add_samples(batch, SessionStore::Clock::now());
+      fed += batch.size();
+    }
+  });
+  std::vector<std::thread> clients;
+  for (int i = 0; i < 100; ++i) {
+    clients.emplace_back([&, i] {
+      if (i % 3 == 0)
+        store.start({});
+      else if (i % 3 == 1)
+        store.stop();
+      else
+        store.snapshot();
+    });
+  }
+  for (auto& client : clients) client.join();
+  done = true;
+  feeder.join();
+  store.stop();
+  const auto sessions = store.sessions_json()["sessions"];
+  int collecting = 0;
+  std::uint64_t stored = 0;
+  for (const auto& s : sessions) {
+    collecting += s["state"] == "collecting" ? 1 : 0;
+    stored += s["samples"].get<std::uint64_t>();
+    // Every sample counted in memory reached the session's file.
+    EXPECT_EQ(storage::read_samples_csv(dir.path / "sessions" / s["id"].get<std::string>() /
+                                        "samples.csv")
+                  .samples.size(),
+              s["samples"].get<std::uint64_t>());
+  }
+  EXPECT_EQ(collecting, 0);
+  EXPECT_EQ(store.figures().samples_total, stored);
+  EXPECT_LE(stored, fed.load());
+}
