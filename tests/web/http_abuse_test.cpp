@@ -16,7 +16,9 @@ class HttpAbuseTest : public ::testing::Test {
 };
 
 TEST_F(HttpAbuseTest, HugeBodyIs413FromTheContentLengthAlone) {
-  RunningServer server(service, {});  // 64 KiB body cap
+  ServerOptions options;  // 64 KiB body cap
+  options.read_timeout = 5000ms;
+  RunningServer server(service, options);
   const std::size_t five_mb = 5 * 1024 * 1024;
   RawConnection conn(server.port());
   const auto start = Clock::now();
@@ -30,18 +32,14 @@ TEST_F(HttpAbuseTest, HugeBodyIs413FromTheContentLengthAlone) {
   EXPECT_EQ(reply.status, 413) << reply.head;
   EXPECT_EQ(reply.json()["error"]["code"], "PAYLOAD_TOO_LARGE");
   EXPECT_EQ(lower(reply.header("Connection")), "close");
-  // The rest of the body is not waited for: the server closes the connection.
-  const std::string chunk(64 * 1024, 'x');
-  std::size_t accepted = 0;
-  for (int i = 0; i < 80 && accepted < five_mb; ++i) {
-    const std::size_t n = conn.send(chunk, 200ms);
-    accepted += n;
-    if (n < chunk.size()) break;
-  }
-  EXPECT_LT(accepted, five_mb) << "the server took the whole body";
+  // The body is not waited for: the server closes at once, long before its 5 s read timeout.
+  const auto close_start = Clock::now();
+  EXPECT_TRUE(conn.closed_by_server(2000ms)) << "the server waited for the body";
+  const double close_ms = ms_since(close_start);
   EXPECT_EQ(service.count("start"), 0U);
-  std::printf("[ measured ] 5 MB body: 413 after %.2f ms; server took %zu of %zu bytes\n", reply_ms,
-              accepted, five_mb);
+  std::printf(
+      "[ measured ] 5 MB body announced: 413 after %.2f ms, connection closed %.2f ms later\n",
+      reply_ms, close_ms);
   EXPECT_LT(reply_ms, 5000.0);
 }
 
@@ -49,12 +47,16 @@ TEST_F(HttpAbuseTest, HugeBodyWithBodySentAlsoGets413) {
   RunningServer server(service, {});
   RawConnection conn(server.port());
   const std::string body(5 * 1024 * 1024, 'x');
-  std::thread sender([&] {
-    conn.send("POST /fit HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: " +
-                  std::to_string(body.size()) + "\r\n\r\n" + body,
-              3000ms);
-  });
   const auto start = Clock::now();
+  std::thread sender([&] {
+    // In 64 KiB pieces, as a real client writes (one 5 MB send() would hold the socket lock and
+    // delay this test's own reading).
+    conn.send("POST /fit HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: " +
+              std::to_string(body.size()) + "\r\n\r\n");
+    for (std::size_t sent = 0; sent < body.size(); sent += 64 * 1024) {
+      if (conn.send(body.substr(sent, 64 * 1024), 500ms) == 0) break;
+    }
+  });
   const auto reply = conn.read_reply(5000ms);
   const double reply_ms = ms_since(start);
   sender.join();
@@ -171,19 +173,22 @@ TEST_F(HttpAbuseTest, IdleKeepAliveAndSlowlorisDoNotBlockStatus) {
   // 20 more that connect and say nothing.
   std::vector<std::unique_ptr<RawConnection>> silent;
   for (int i = 0; i < 20; ++i) silent.push_back(std::make_unique<RawConnection>(server.port()));
-  // The slowloris: one header byte every 500 ms, for longer than the header deadline.
+  // Slowloris clients, twice as many as workers: one header byte every 500 ms each, for longer
+  // than the header deadline.
+  constexpr int kSlowClients = 8;
   std::atomic<bool> done{false};
-  RawConnection slow(server.port());
+  std::vector<std::unique_ptr<RawConnection>> slow;
+  for (int i = 0; i < kSlowClients; ++i) {
+    slow.push_back(std::make_unique<RawConnection>(server.port()));
+  }
   std::thread slowloris([&] {
     const std::string request = "GET /status HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ";
-    std::size_t i = 0;
-    while (!done && i < 40) {
-      slow.send(std::string(1, i < request.size() ? request[i] : 'z'), 500ms);
-      ++i;
+    for (std::size_t i = 0; !done && i < 40; ++i) {
+      for (auto& c : slow) c->send(std::string(1, i < request.size() ? request[i] : 'z'), 100ms);
       for (int t = 0; t < 10 && !done; ++t) std::this_thread::sleep_for(50ms);
     }
   });
-  std::this_thread::sleep_for(700ms);  // the slowloris is mid-request
+  std::this_thread::sleep_for(700ms);  // the slowloris clients are mid-request
   std::vector<double> latencies;
   for (int i = 0; i < 10; ++i) {
     const auto start = Clock::now();
@@ -194,14 +199,15 @@ TEST_F(HttpAbuseTest, IdleKeepAliveAndSlowlorisDoNotBlockStatus) {
     EXPECT_EQ(reply.status, 200) << "GET /status #" << i << " not answered";
     std::this_thread::sleep_for(200ms);
   }
-  // The slowloris is cut off at the header deadline with 408.
-  const auto slow_reply = slow.read_reply(8000ms);
+  // Each slowloris is cut off at the header deadline with 408.
+  std::vector<int> slow_status;
+  for (auto& c : slow) slow_status.push_back(c->read_reply(8000ms).status);
   done = true;
   slowloris.join();
-  EXPECT_EQ(slow_reply.status, 408) << slow_reply.head;
+  EXPECT_EQ(slow_status, std::vector<int>(kSlowClients, 408));
   std::sort(latencies.begin(), latencies.end());
   std::printf(
-      "[ measured ] GET /status with 50 idle keep-alive + 20 silent + 1 slowloris, 4 workers: "
+      "[ measured ] GET /status with 50 idle keep-alive + 20 silent + 8 slowloris, 4 workers: "
       "median %.2f ms, max %.2f ms (10 requests)\n",
       latencies[latencies.size() / 2], latencies.back());
   // The idle ones are still usable (they were parked, not dropped).

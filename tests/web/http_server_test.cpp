@@ -331,7 +331,9 @@ TEST_F(HttpServerTest, KeepAliveAndPipelinedRequests) {
   RunningServer server(service, {});
   RawConnection conn(server.port());
   conn.send(request_text("GET", "/health", {}, {}, true));
-  EXPECT_EQ(conn.read_reply().status, 200);
+  const auto health = conn.read_reply();
+  EXPECT_EQ(health.status, 200);
+  EXPECT_EQ(health.header("Keep-Alive"), "timeout=5, max=100");
   conn.send(request_text("GET", "/status", {}, {}, true) +
             request_text("POST", "/start", "{}", {}, true));
   const auto first = conn.read_reply();

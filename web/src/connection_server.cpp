@@ -215,9 +215,11 @@ bool ConnectionStream::read_body(std::size_t length, std::string& out) {
   phase_ = Phase::body;
   out.clear();
   out.reserve(length);
+  // One deadline for the whole body, so a trickle cannot hold the worker read after read.
+  const auto deadline = Clock::now() + limits_.read_timeout;
   while (out.size() < length) {
     if (!has_buffered()) {
-      if (wait_readable(Clock::now() + limits_.read_timeout) != Wait::ready) return false;
+      if (wait_readable(deadline) != Wait::ready) return false;
       if (fill() <= 0) return false;
     }
     const std::size_t n = std::min(length - out.size(), read_len_ - read_pos_);
@@ -387,6 +389,44 @@ void ConnectionServer::park(std::unique_ptr<Connection> conn) {
   wake();
 }
 
+namespace {
+constexpr std::string_view kHeaderEnd = "\r\n\r\n";
+
+void set_receive_low_water(int fd, std::size_t bytes) {
+  const int value = static_cast<int>(std::min<std::size_t>(bytes, 1 << 20));
+  ::setsockopt(fd, SOL_SOCKET, SO_RCVLOWAT, &value, sizeof value);
+}
+}  // namespace
+
+bool ConnectionServer::ready_for_worker(Connection& conn) {
+  const int fd = conn.stream.fd();
+  const std::string_view buffered = conn.stream.buffered();
+  if (buffered.find(kHeaderEnd) != std::string_view::npos) return true;
+  peek_buffer_.resize(limits_.max_header_bytes + kHeaderEnd.size());
+  const ssize_t n = ::recv(fd, peek_buffer_.data(), peek_buffer_.size(), MSG_PEEK | MSG_DONTWAIT);
+  if (n == 0) return true;  // EOF: the worker reads it and closes
+  if (n < 0) return errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR;
+  const auto kernel_bytes = static_cast<std::size_t>(n);
+  std::string_view peeked(peek_buffer_.data(), kernel_bytes);
+  // The terminator may straddle the user-space buffer and the socket buffer.
+  std::string joined;
+  if (!buffered.empty()) {
+    joined.reserve(buffered.size() + kernel_bytes);
+    joined.append(buffered).append(peeked);
+    peeked = joined;
+  }
+  if (peeked.find(kHeaderEnd) != std::string_view::npos) return true;
+  if (peeked.size() >= limits_.max_header_bytes) return true;  // the worker answers 414/431
+  // Incomplete: wake again only when more than what is there now has arrived.
+  set_receive_low_water(fd, kernel_bytes + 1);
+  conn.raised_lowat = true;
+  if (!conn.partial) {
+    conn.partial = true;
+    conn.request_deadline = Clock::now() + limits_.header_timeout;
+  }
+  return false;
+}
+
 void ConnectionServer::accept_ready(std::vector<std::unique_ptr<Connection>>& idle) {
   for (;;) {
     const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
@@ -435,7 +475,7 @@ void ConnectionServer::run() {
     auto next_deadline = accepting ? Clock::now() + std::chrono::seconds(60) : accept_paused_until_;
     for (const auto& c : idle) {
       fds.push_back({c->stream.fd(), POLLIN, 0});
-      next_deadline = std::min(next_deadline, c->idle_deadline);
+      next_deadline = std::min(next_deadline, c->partial ? c->request_deadline : c->idle_deadline);
     }
     const int r = ::poll(fds.data(), fds.size(), poll_timeout_ms(next_deadline));
     if (r < 0 && errno != EINTR) break;
@@ -447,9 +487,22 @@ void ConnectionServer::run() {
     std::vector<std::unique_ptr<Connection>> still_idle;
     still_idle.reserve(idle.size());
     for (std::size_t i = 0; i < idle.size(); ++i) {
-      if (r > 0 && fds[i + 2].revents != 0) {
+      Connection& conn = *idle[i];
+      const bool probe = (r > 0 && fds[i + 2].revents != 0) || conn.stream.has_buffered();
+      if (probe && ready_for_worker(conn)) {
+        if (conn.raised_lowat) set_receive_low_water(conn.stream.fd(), 1);
+        conn.raised_lowat = false;
+        conn.partial = false;
         dispatch(std::move(idle[i]));
-      } else if (now >= idle[i]->idle_deadline) {
+      } else if (conn.partial && now >= conn.request_deadline) {
+        // A slowloris: answered here, without ever holding a worker.
+        ++counters_.header_timeout;
+        const std::string reply =
+            direct_response(408, "REQUEST_TIMEOUT", "request headers not received in time");
+        send_all(conn.stream.fd(), reply.data(), reply.size(), std::chrono::milliseconds(50));
+        if (direct_reply_) direct_reply_(408);
+        close_connection(std::move(idle[i]), false);
+      } else if (!conn.partial && now >= conn.idle_deadline) {
         ++counters_.idle_closed;
         close_connection(std::move(idle[i]), false);
       } else {
@@ -514,7 +567,9 @@ void ConnectionServer::serve_connection(std::unique_ptr<Connection> conn) {
       close_connection(std::move(conn), reply_then_close);
       return;
     }
-    if (conn->stream.has_buffered()) continue;  // a pipelined request is already here
+    if (conn->stream.buffered().find(kHeaderEnd) != std::string_view::npos) {
+      continue;  // a pipelined request is already here; a partial one waits parked
+    }
     conn->idle_deadline = Clock::now() + limits_.keep_alive_timeout;
     park(std::move(conn));
     return;

@@ -4,8 +4,9 @@
 // whole timeout), the request line and headers are read into memory with no size bound and no total
 // deadline, and chunked or length-less request bodies bypass the payload limit. So this layer owns
 // the sockets:
-//  - one poll() thread accepts and parks idle connections; a connection goes to a worker only when
-//    it has bytes to read, so idle connections cost no worker;
+//  - one poll() thread accepts and parks connections; a connection goes to a worker only once its
+//    request line and headers are complete in the socket buffer (peeked with MSG_PEEK, woken by
+//    SO_RCVLOWAT as more arrives), so idle and slowloris connections cost no worker;
 //  - ConnectionStream (the httplib::Stream handed to process_request) caps the request line and
 //    headers in bytes and lines and gives them one total deadline, answering 414/431/408 itself;
 //  - request bodies are read by the router through read_body(), never by httplib.
@@ -76,6 +77,7 @@ class ConnectionStream final : public httplib::Stream {
   // timeout, EOF or stop; the connection must then be closed.
   bool read_body(std::size_t length, std::string& out);
   bool has_buffered() const { return read_pos_ < read_len_; }
+  std::string_view buffered() const { return {buffer_ + read_pos_, read_len_ - read_pos_}; }
   // True once the stream has answered (414/431/408) and the connection is to be closed.
   bool rejected() const { return rejected_status_ != 0; }
   int rejected_status() const { return rejected_status_; }
@@ -110,9 +112,12 @@ struct Connection {
   Connection(int fd, const ConnectionLimits& limits, int stop_fd, ConnectionCounters& counters)
       : stream(fd, limits, stop_fd, counters) {}
   ConnectionStream stream;
-  std::size_t requests = 0;         // served on this connection
-  bool close_after_reply = false;   // set by the router: unread body, refused request
-  Clock::time_point idle_deadline;  // while parked
+  std::size_t requests = 0;            // served on this connection
+  bool close_after_reply = false;      // set by the router: unread body, refused request
+  Clock::time_point idle_deadline;     // while parked with nothing received: close then
+  bool partial = false;                // parked with part of a request received
+  Clock::time_point request_deadline;  // while partial: 408 then
+  bool raised_lowat = false;           // SO_RCVLOWAT is above 1
 };
 
 // httplib::Server with our own listener, poll loop and worker pool (see the file comment).
@@ -152,6 +157,9 @@ class ConnectionServer : public httplib::Server {
   void dispatch(std::unique_ptr<Connection> conn);
   void close_connection(std::unique_ptr<Connection> conn, bool linger);
   void accept_ready(std::vector<std::unique_ptr<Connection>>& idle);
+  // Poll thread: true when the connection is ready for a worker (headers complete, too big, EOF
+  // or error); otherwise it stays parked, woken again when more bytes than now have arrived.
+  bool ready_for_worker(Connection& conn);
   void wake();
 
   ConnectionLimits limits_;
@@ -160,6 +168,7 @@ class ConnectionServer : public httplib::Server {
   int wake_fd_ = -1;  // eventfd: new parked connections (drained by the poll thread)
   int stop_fd_ = -1;  // eventfd: written once on stop, never drained, so every poll wakes
   std::atomic<bool> stopping_{false};
+  std::string peek_buffer_;                  // poll thread only
   Clock::time_point accept_paused_until_{};  // out of descriptors: accept again after this
   SetupRequest setup_request_;
   DirectReply direct_reply_;

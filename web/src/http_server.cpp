@@ -315,6 +315,10 @@ void HttpServer::Impl::configure() {
   // loop, SocketStream and ThreadPool are never used). The payload limit stays as a backstop should
   // a route ever let httplib read a body.
   server.set_payload_max_length(options.max_body_bytes);
+  // Only for the Keep-Alive reply header httplib writes ("timeout=5, max=100").
+  server.set_keep_alive_max_count(std::max<std::size_t>(options.keep_alive_max_requests, 1));
+  server.set_keep_alive_timeout(std::max<time_t>(
+      1, std::chrono::duration_cast<std::chrono::seconds>(options.keep_alive_timeout).count()));
 
   server.set_setup_request([this](Request& req) {
     // A body we will not read must not be taken for the next request: close after the reply.
