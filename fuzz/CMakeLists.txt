@@ -1,1 +1,40 @@
-# placeholder: filled in by the owner of fuzz/
+# One fuzz target per decoder: fuzz_decoder.cpp with MAGCAL_FUZZ_FORMAT set, seed corpus in
+# fuzz/corpus/<name>/.
+#  - MAGCAL_FUZZ=ON (clang): libFuzzer programs ${CMAKE_BINARY_DIR}/fuzz/fuzz_<name>, built with
+#    -fsanitize=fuzzer,address,undefined over their own instrumented copy of the decoders.
+#    Run: build/fuzz/fuzz/fuzz_<name> -max_total_time=45 WORKDIR fuzz/corpus/<name>
+#  - MAGCAL_BUILD_TESTS=ON: plain programs fuzz/replay/fuzz_<name>_replay that replay the corpus,
+#    registered as ctest tests fuzz.replay.<name>.
+set(MAGCAL_FUZZ_NAMES binary ascii motioncal automatic)
+file(GLOB MAGCAL_PROTOCOL_SOURCES "${CMAKE_CURRENT_SOURCE_DIR}/../protocol/src/*.cpp")
+
+if(MAGCAL_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "MAGCAL_FUZZ needs clang (CC=clang CXX=clang++)")
+  endif()
+  set(_fuzz_sanitizers -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  add_library(magcal_protocol_fuzz STATIC ${MAGCAL_PROTOCOL_SOURCES})
+  target_include_directories(magcal_protocol_fuzz PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/../protocol/include)
+  target_compile_options(magcal_protocol_fuzz PRIVATE -fsanitize=fuzzer-no-link ${_fuzz_sanitizers})
+  target_link_libraries(magcal_protocol_fuzz PRIVATE magcal_warnings)
+  foreach(name IN LISTS MAGCAL_FUZZ_NAMES)
+    add_executable(fuzz_${name} fuzz_decoder.cpp)
+    target_compile_definitions(fuzz_${name} PRIVATE MAGCAL_FUZZ_FORMAT=${name} MAGCAL_LIBFUZZER=1)
+    target_compile_options(fuzz_${name} PRIVATE -fsanitize=fuzzer ${_fuzz_sanitizers})
+    target_link_options(fuzz_${name} PRIVATE -fsanitize=fuzzer ${_fuzz_sanitizers})
+    target_link_libraries(fuzz_${name} PRIVATE magcal_protocol_fuzz magcal_warnings)
+    set_target_properties(fuzz_${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
+  endforeach()
+endif()
+
+if(MAGCAL_BUILD_TESTS)
+  foreach(name IN LISTS MAGCAL_FUZZ_NAMES)
+    add_executable(fuzz_${name}_replay fuzz_decoder.cpp)
+    target_compile_definitions(fuzz_${name}_replay PRIVATE MAGCAL_FUZZ_FORMAT=${name})
+    target_link_libraries(fuzz_${name}_replay PRIVATE magcal_protocol magcal_warnings)
+    set_target_properties(fuzz_${name}_replay PROPERTIES
+      RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz/replay)
+    add_test(NAME fuzz.replay.${name}
+             COMMAND fuzz_${name}_replay ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${name})
+  endforeach()
+endif()

@@ -22,10 +22,10 @@ struct CrcTable {
   std::array<std::uint16_t, 256> entries{};
   constexpr CrcTable() {
     for (unsigned byte = 0; byte < 256; ++byte) {
-      auto crc = static_cast<std::uint16_t>(byte << 8);
+      auto crc = static_cast<std::uint16_t>(byte << 8u);
       for (int bit = 0; bit < 8; ++bit) {
-        crc = (crc & 0x8000u) ? static_cast<std::uint16_t>((crc << 1) ^ 0x1021u)
-                              : static_cast<std::uint16_t>(crc << 1);
+        const unsigned shifted = static_cast<unsigned>(crc) << 1u;
+        crc = static_cast<std::uint16_t>((crc & 0x8000u) ? (shifted ^ 0x1021u) : shifted);
       }
       entries[byte] = crc;
     }
