@@ -215,6 +215,24 @@ TEST_F(HttpAbuseTest, IdleKeepAliveAndSlowlorisDoNotBlockStatus) {
   EXPECT_EQ(idle.front()->read_reply().status, 200);
 }
 
+TEST_F(HttpAbuseTest, PartialPipelinedRequestTimesOutWithoutAWorker) {
+  ServerOptions options;
+  options.worker_threads = 1;
+  options.read_timeout = 1000ms;
+  RunningServer server(service, options);
+  RawConnection conn(server.port());
+  // A whole request, then the start of a second one that never ends.
+  conn.send(request_text("GET", "/health", {}, {}, true) + "GET /status HTTP/1.1\r\nHost: x");
+  EXPECT_EQ(conn.read_reply().status, 200);
+  // The only worker is free meanwhile.
+  EXPECT_EQ(http(server.port(), "GET", "/status").status, 200);
+  const auto start = Clock::now();
+  const auto timed_out = conn.read_reply(5000ms);
+  EXPECT_EQ(timed_out.status, 408) << timed_out.head;
+  std::printf("[ measured ] partial pipelined request answered 408 after %.0f ms (deadline 1 s)\n",
+              ms_since(start));
+}
+
 TEST_F(HttpAbuseTest, ConnectionsBeyondTheLimitAreClosedAndServiceRecovers) {
   ServerOptions options;
   options.max_connections = 10;

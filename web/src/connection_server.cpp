@@ -405,8 +405,8 @@ bool ConnectionServer::ready_for_worker(Connection& conn) {
   peek_buffer_.resize(limits_.max_header_bytes + kHeaderEnd.size());
   const ssize_t n = ::recv(fd, peek_buffer_.data(), peek_buffer_.size(), MSG_PEEK | MSG_DONTWAIT);
   if (n == 0) return true;  // EOF: the worker reads it and closes
-  if (n < 0) return errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR;
-  const auto kernel_bytes = static_cast<std::size_t>(n);
+  if (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR) return true;  // error
+  const std::size_t kernel_bytes = n > 0 ? static_cast<std::size_t>(n) : 0;
   std::string_view peeked(peek_buffer_.data(), kernel_bytes);
   // The terminator may straddle the user-space buffer and the socket buffer.
   std::string joined;
