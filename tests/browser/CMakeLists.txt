@@ -2,10 +2,8 @@
 # its simulator. Needs Debian's chromium, node and npm (scripts/install-deps.sh installs them
 # with MAGCAL_WITH_BROWSER=1); playwright-core comes from npm via the committed lock file.
 # Screenshots land in <build>/tests/browser/artifacts/.
-if(TARGET magcald)
-  add_test(NAME browser_page
-           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/run.sh $<TARGET_FILE:magcald>
-                   ${CMAKE_CURRENT_BINARY_DIR})
-  # A browser cannot run under ASan, and the test takes ~30 s (two daemons, two collections).
-  set_tests_properties(browser_page PROPERTIES LABELS "no_sanitizer;slow" TIMEOUT 300)
-endif()
+add_test(NAME browser_page
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/run.sh $<TARGET_FILE:magcald>
+                 ${CMAKE_CURRENT_BINARY_DIR})
+# A browser cannot run under ASan, and the test takes ~30 s (two daemons, two collections).
+set_tests_properties(browser_page PROPERTIES LABELS "no_sanitizer;slow" TIMEOUT 300)

@@ -361,6 +361,12 @@ async function partOpen(context) {
     check(body === expected, `download ${name} equals GET /result${format ? `?format=${format}` : ''}`);
   }
 
+  await page.screenshot({ path: path.join(outDir, 'browser-page.png'), fullPage: true });
+  await page.setViewportSize({ width: 390, height: 844 });
+  await sleep(500);
+  await page.screenshot({ path: path.join(outDir, 'browser-page-phone.png'), fullPage: true });
+  await page.setViewportSize({ width: 1280, height: 900 });
+
   // An error from the API is shown: Stop while nothing is collecting answers 409.
   await page.locator('#stop').evaluate((button) => {
     button.disabled = false;
@@ -369,11 +375,6 @@ async function partOpen(context) {
   await waitFor('the error message', async () => !(await page.locator('#error').isHidden()), 5000);
   const error = await text(page, '#error');
   check(/stop: \S+: ./.test(error), `API error is shown on the page ("${error}")`);
-
-  await page.screenshot({ path: path.join(outDir, 'browser-page.png'), fullPage: true });
-  await page.setViewportSize({ width: 390, height: 844 });
-  await sleep(500);
-  await page.screenshot({ path: path.join(outDir, 'browser-page-phone.png'), fullPage: true });
   check(problems.length === 0, 'no page errors, console errors or requests leaving the rig', problems.join('; '));
   await page.close();
 }

@@ -214,7 +214,7 @@
   function renderCounters(counters) {
     const list = $('counters');
     const html = Object.entries(counters)
-                     .map(([name, value]) => `<dt>${name.replaceAll('_', ' ')}</dt><dd id="counter-${name}">${Number(value)}</dd>`)
+                     .map(([name, value]) => `<dt>${escapeHtml(name.replaceAll('_', ' '))}</dt><dd id="counter-${escapeHtml(name)}">${Number(value)}</dd>`)
                      .join('');
     if (list.dataset.html !== html) {
       list.innerHTML = html;
@@ -350,7 +350,7 @@
         return;
       }
       const blob = await response.blob();
-      const id = currentResult ? pick(currentResult, 'session_id', 'session.id') : null;
+      const id = resultSessionId();
       const stem = `magcal${id ? `-${id}` : ''}`;
       const names = {
         json: `${stem}.json`,
@@ -436,6 +436,12 @@
 
   let currentResult = null;
 
+  // /result does not name its session; /status's latest_result does.
+  function resultSessionId() {
+    const fromResult = currentResult ? pick(currentResult, 'session_id', 'session.id') : null;
+    return fromResult || pick(lastStatus || {}, 'latest_result.session_id') || null;
+  }
+
   async function loadResult() {
     try {
       const response = await api('/result');
@@ -473,8 +479,8 @@
 
     const model = pick(result, 'calibration.model', 'model');
     const form = pick(result, 'calibration.form', 'form');
-    const session = pick(result, 'session_id', 'session.id');
-    const fitted = pick(result, 'fitted_at');
+    const session = resultSessionId();
+    const fitted = pick(result, 'fitted_at') || pick(lastStatus || {}, 'latest_result.fitted_at');
     setText('result-meta', [model && `model ${model}`, form && `form ${form}`,
                             session && `session ${session}`, fitted && `fitted ${fitted}`]
                                .filter(Boolean).join(' · '));
