@@ -40,24 +40,27 @@
 #ifdef __cplusplus
 #define MAGCAL_U8(v) static_cast<uint8_t>(v)
 #define MAGCAL_U16(v) static_cast<uint16_t>(v)
+#define MAGCAL_UINT(v) static_cast<unsigned>(v)
 extern "C" {
 #else
-#define MAGCAL_U8(v) (MAGCAL_U8(v))
-#define MAGCAL_U16(v) (MAGCAL_U16(v))
+#define MAGCAL_U8(v) ((uint8_t)(v))
+#define MAGCAL_U16(v) ((uint16_t)(v))
+#define MAGCAL_UINT(v) ((unsigned)(v))
 #endif
 
 /* CRC-16/CCITT-FALSE, bitwise (small enough for an AVR; the decoder uses a table). */
 static inline uint16_t magcal_crc16_ccitt_false(const uint8_t* data, size_t size) {
-  uint16_t crc = 0xFFFFu;
+  unsigned crc = 0xFFFFu;
   size_t i;
   for (i = 0; i < size; ++i) {
     int bit;
-    crc = MAGCAL_U16(crc ^ MAGCAL_U16(MAGCAL_U16(data[i]) << 8));
+    crc ^= MAGCAL_UINT(data[i]) << 8u;
     for (bit = 0; bit < 8; ++bit) {
-      crc = (crc & 0x8000u) ? MAGCAL_U16(MAGCAL_U16(crc << 1) ^ 0x1021u) : MAGCAL_U16(crc << 1);
+      crc = (crc & 0x8000u) ? ((crc << 1u) ^ 0x1021u) : (crc << 1u);
     }
+    crc &= 0xFFFFu;
   }
-  return crc;
+  return MAGCAL_U16(crc);
 }
 
 /* Writes one frame into out[MAGCAL_FRAME_SIZE]. `registers` are the 6 data register bytes
