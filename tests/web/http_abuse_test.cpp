@@ -73,6 +73,18 @@ TEST_F(HttpAbuseTest, ExpectContinueWithHugeBodyIsRefusedBeforeTheBody) {
   const auto reply = conn.read_reply(5000ms);
   EXPECT_EQ(reply.status, 413) << reply.head;
   EXPECT_EQ(reply.json()["error"]["code"], "PAYLOAD_TOO_LARGE");
+  // A small body is invited with 100 Continue and then read.
+  RawConnection small(server.port());
+  small.send(
+      "POST /start HTTP/1.1\r\nHost: 127.0.0.1\r\nExpect: 100-continue\r\n"
+      "Content-Length: 2\r\n\r\n");
+  ASSERT_TRUE(small.read_until(
+      [](const std::string& b) { return b.find("\r\n\r\n") != std::string::npos; }, 3000ms));
+  EXPECT_EQ(small.buffer().rfind("HTTP/1.1 100 Continue\r\n", 0), 0U) << small.buffer();
+  small.buffer().clear();
+  small.send("{}");
+  EXPECT_EQ(small.read_reply().status, 201);
+  EXPECT_EQ(service.count("start"), 1U);
 }
 
 TEST_F(HttpAbuseTest, ChunkedUploadIsRefusedWithoutReadingIt) {

@@ -512,7 +512,9 @@ void ConnectionServer::run() {
     idle.swap(still_idle);
     if (r > 0 && fds[0].revents != 0) accept_ready(idle);
   }
-  // Stop: no more accepts; idle connections are closed; workers finish what they hold.
+  // Stop: no more accepts; idle connections are closed; workers finish what they hold. (Also
+  // after a failed poll(): event streams must see the stop, or the join below would wait.)
+  request_stop();
   ::close(listen_fd_);
   listen_fd_ = -1;
   for (auto& c : idle) close_connection(std::move(c), false);
