@@ -19,7 +19,7 @@ const CHROMIUM = '/usr/bin/chromium';
 const SIM_RATE_HZ = 200;
 const PART1_CAP = 500;      // ?max_points= for part 1, below the samples collected, so thinning shows
 const PART1_SAMPLES = 900;  // collect at least this many before Stop (4.5 s at 200 Hz)
-const PART2_SAMPLES = 300;  // below the page's default cap (4000): every sample is drawn
+const PART2_SAMPLES = 450;  // below the page's default cap (4000): every sample is drawn
 
 function argument(name) {
   const index = process.argv.indexOf(`--${name}`);
@@ -147,8 +147,8 @@ function agrees(shown, value) {
   return Math.abs(parsed - value) <= 0.51 * unit + 1e-12 * Math.abs(value);
 }
 
-// Every number of the result on the page equals the one in GET /result.
-async function checkResultMatches(page, result, tag) {
+// Every number, the verdict and the issues of the result on the page against GET /result.
+async function resultMismatches(page, result) {
   const calibration = result.calibration;
   const pairs = [];
   for (let i = 0; i < 3; i++) {
@@ -176,14 +176,27 @@ async function checkResultMatches(page, result, tag) {
     const shown = await text(page, selector);
     if (!agrees(shown, value)) mismatches.push(`${selector}: page ${shown}, /result ${value}`);
   }
-  check(mismatches.length === 0, `${tag}: ${pairs.length} result numbers on the page equal GET /result`,
-        mismatches.join('; '));
   const verdict = await data(page, '#verdict', 'verdict');
-  check(verdict === result.quality.verdict, `${tag}: verdict on the page is /result's (${verdict})`);
+  if (verdict !== result.quality.verdict) mismatches.push(`verdict: page ${verdict}, /result ${result.quality.verdict}`);
   const codes = await page.locator('#issues li').evaluateAll((items) => items.map((li) => li.dataset.code));
   const expected = (result.quality.issues || []).map((issue) => issue.code);
-  check(JSON.stringify(codes) === JSON.stringify(expected), `${tag}: issues on the page are /result's`,
-        `page ${codes}, /result ${expected}`);
+  if (JSON.stringify(codes) !== JSON.stringify(expected)) mismatches.push(`issues: page ${codes}, /result ${expected}`);
+  return { mismatches, numbers: pairs.length, verdict, issues: expected };
+}
+
+// The page shows the latest result (it may take a status tick to refetch it).
+async function checkResultMatches(page, result, tag) {
+  let outcome = await resultMismatches(page, result);
+  const deadline = Date.now() + 5000;
+  while (outcome.mismatches.length && Date.now() < deadline) {
+    await sleep(200);
+    outcome = await resultMismatches(page, result);
+  }
+  check(outcome.mismatches.length === 0,
+        `${tag}: the page shows GET /result — ${outcome.numbers} numbers, verdict ${outcome.verdict}, ` +
+            `issues ${outcome.issues.join(', ') || 'none'}`,
+        outcome.mismatches.join('; '));
+  return outcome;
 }
 
 async function checkPlotPoints(page, samples, cap, withCalibrated, tag) {
@@ -223,7 +236,9 @@ async function downloadText(page, selector) {
   return [download.suggestedFilename(), fs.readFileSync(file, 'utf8')];
 }
 
-async function startStopFit(page, base, headers, minSamples, tag) {
+// Start from the page, watch the map fill until minSamples, Stop from the page. whileCollecting,
+// if given, runs once when a third of the samples are in.
+async function collectAndStop(page, base, headers, minSamples, tag, whileCollecting = null) {
   await page.fill('#label', `browser ${tag}`);
   await page.click('#start');
   await waitFor('state collecting', async () => (await text(page, '#state')) === 'collecting');
@@ -231,10 +246,16 @@ async function startStopFit(page, base, headers, minSamples, tag) {
 
   // The coverage map fills while collecting: sample the page's hit count as samples land.
   const hits = [];
+  let midwayDone = !whileCollecting;
   await waitFor(`${minSamples} samples`, async () => {
     hits.push(Number(await data(page, '#coverage', 'hit')));
-    return Number(await text(page, '#samples')) >= minSamples;
-  }, 30000, 250);
+    const samples = Number(await text(page, '#samples'));
+    if (!midwayDone && samples >= minSamples / 3) {
+      midwayDone = true;
+      await whileCollecting();
+    }
+    return samples >= minSamples;
+  }, 60000, 250);
   const grows = hits.every((n, i) => i === 0 || n >= hits[i - 1]);
   check(hits[hits.length - 1] > hits[0] && grows && new Set(hits).size >= 3,
         `${tag}: coverage map fills while collecting (hit counts ${hits[0]} → ${hits[hits.length - 1]})`,
@@ -247,7 +268,12 @@ async function startStopFit(page, base, headers, minSamples, tag) {
         `${tag}: Stop from the page stopped the session (stop_reason requested)`);
   await waitFor('the page to show the final coverage',
                 async () => Number(await data(page, '#coverage', 'hit')) === status.session.coverage.regions_hit);
-  const lit = await litCells(page);
+  let lit = '';
+  try {
+    await waitFor('the lit cells to match', async () => (lit = await litCells(page)) === status.session.coverage.hit, 5000);
+  } catch (_) {
+    // reported by the check below, with both strings
+  }
   check(lit === status.session.coverage.hit, `${tag}: lit map cells are exactly the hit regions`,
         `page ${lit}\n/status ${status.session.coverage.hit}`);
   await waitFor('the final sample count', async () => (await text(page, '#samples')) === String(status.session.samples));
@@ -334,7 +360,7 @@ async function partOpen(context) {
   check(await data(page, '#device', 'connected') === 'true', 'page shows the simulated device connected');
   check(await page.locator('#token-overlay').isHidden(), 'no token asked when none is configured');
 
-  const samples = await startStopFit(page, base, {}, PART1_SAMPLES, 'open');
+  const samples = await collectAndStop(page, base, {}, PART1_SAMPLES, 'open');
   check(samples > PART1_CAP, `collected more samples (${samples}) than the drawing cap (${PART1_CAP})`);
   await checkPlotPoints(page, samples, PART1_CAP, false, 'open, before fit');
 
@@ -401,8 +427,12 @@ async function partToken(context) {
   await waitFor('the live stream with the token', async () => (await data(page, '#stream', 'state')) === 'live');
   check(await text(page, '#state') === 'idle', 'with the token the page shows the status');
 
-  const samples = await startStopFit(page, base, headers, PART2_SAMPLES, 'token');
-  await fitAndCompare(page, base, headers, 'auto', 'symmetric', 'token');
+  // A fit while collecting, early: little coverage, so the verdict comes with its reasons.
+  const samples = await collectAndStop(page, base, headers, PART2_SAMPLES, 'token', async () => {
+    const early = await fitAndCompare(page, base, headers, 'auto', 'symmetric', 'token, early fit while collecting');
+    check(early.quality.issues.length > 0, `token: the early fit's issues are listed (${early.quality.issues.length})`);
+  });
+  await fitAndCompare(page, base, headers, 'diagonal', 'symmetric', 'token, after stop');
   await waitFor('the calibrated plots', async () => Number(await data(page, '#cal-3d', 'points')) > 0);
   await checkPlotPoints(page, samples, 4000, true, 'token');
   const [name, body] = await downloadText(page, 'a[data-format="c"]');
