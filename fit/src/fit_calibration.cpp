@@ -54,6 +54,9 @@ constexpr double kPlanarityPoor = 0.10;     // thinnest / widest spread of calib
 constexpr double kOutliersMarginal = 0.10;  // outlier share
 constexpr double kOutliersPoor = 0.25;
 constexpr double kConditionMarginal = 3.0;  // ellipsoid axis ratio
+// Automatic model: a simpler model may need at most this much more estimated noise than the
+// richest model that fitted (misfit below ~1/3 of the noise, added in quadrature).
+constexpr double kReducedNoiseRatio = 1.05;
 
 // Earth's field at the surface: the World Magnetic Model 2020 total intensity ranges from about
 // 22 uT (South Atlantic Anomaly) to 67 uT (near the magnetic poles).
@@ -649,32 +652,46 @@ FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const Fi
     return outcome;
   }
 
-  // Automatic: the richest supported model; if none is supported, the simplest that fitted.
+  // Automatic (fit/README.md, "Automatic model"): walk full -> diagonal -> offset. The first
+  // model that fits is the reference. A simpler model must explain the samples about as well as
+  // the reference (noise estimate within kReducedNoiseRatio): one that needs more "noise" is
+  // biased however small its stddev, and the walk stops there. The first supported model wins;
+  // if none is supported, the simplest that still explains the samples is taken.
   std::vector<Model> order;
   for (Model m : {Model::full, Model::diagonal, Model::offset}) {
     if (samples.size() >= min_samples(m)) order.push_back(m);
   }
-  std::vector<std::pair<Model, Candidate>> fitted;
+  std::vector<Candidate> fitted;
   std::optional<FitRefusal> first_refusal;
+  std::optional<double> reference_sigma;
   std::string reasons;
+  const auto note = [&reasons](Model m, const std::string& why) {
+    reasons += std::string(reasons.empty() ? "" : "; ") + to_string(m) + ": " + why;
+  };
   std::optional<Candidate> chosen;
   for (Model m : order) {
     CandidateOutcome c = fit_model(samples, m, options);
     if (!c.candidate) {
       if (!first_refusal) first_refusal = c.refusal;
-      reasons += std::string(reasons.empty() ? "" : "; ") + to_string(m) + ": " + c.refusal.message;
+      note(m, c.refusal.message);
       continue;
+    }
+    const FitResult& r = c.candidate->result;
+    if (!reference_sigma) reference_sigma = r.noise_sigma;
+    const double allowed = kReducedNoiseRatio * *reference_sigma + 1e-9 * r.field_radius;
+    if (r.noise_sigma > allowed) {
+      note(m, "explains the samples worse (noise " + fixed(r.noise_sigma, 4) + " against " +
+                  fixed(*reference_sigma, 4) + ")");
+      break;  // simpler models fit worse still
     }
     if (supported(*c.candidate)) {
       chosen = std::move(c.candidate);
       break;
     }
-    reasons += std::string(reasons.empty() ? "" : "; ") + to_string(m) +
-               ": parameters uncertain by " + fixed(100 * c.candidate->result.relative_stddev, 1) +
-               " %";
-    fitted.emplace_back(m, std::move(*c.candidate));
+    note(m, "parameters uncertain by " + fixed(100 * r.relative_stddev, 1) + " %");
+    fitted.push_back(std::move(*c.candidate));
   }
-  if (!chosen && !fitted.empty()) chosen = std::move(fitted.back().second);
+  if (!chosen && !fitted.empty()) chosen = std::move(fitted.back());
   if (!chosen) {
     outcome.refusal = first_refusal;
     return outcome;

@@ -1,0 +1,17 @@
+# Calibration engine tests. fit_test is the fast set; fit_accuracy_test checks the accuracy
+# targets at N = 1e5 and the honesty of the reported standard deviations over many seeds.
+add_executable(fit_test
+  fit_basics_test.cpp
+  fit_recovery_test.cpp
+  fit_refusal_test.cpp
+  fit_captures_test.cpp)
+target_link_libraries(fit_test PRIVATE magcal_fit GTest::gtest_main magcal_warnings)
+target_compile_definitions(fit_test PRIVATE MAGCAL_TESTDATA_DIR="${MAGCAL_TESTDATA_DIR}")
+gtest_discover_tests(fit_test DISCOVERY_TIMEOUT 60)
+
+add_executable(fit_accuracy_test fit_accuracy_test.cpp)
+target_link_libraries(fit_accuracy_test PRIVATE magcal_fit GTest::gtest_main magcal_warnings)
+# ~40 fits at N = 1e5 and ~700 smaller ones: seconds optimised, far too long in the Debug ASan
+# build; fit_test runs the same code paths there.
+gtest_discover_tests(fit_accuracy_test DISCOVERY_TIMEOUT 60
+                     PROPERTIES TIMEOUT 600 LABELS "slow;no_sanitizer")
