@@ -256,8 +256,9 @@ async function collectAndStop(page, base, headers, minSamples, tag, whileCollect
     }
     return samples >= minSamples;
   }, 60000, 250);
-  const grows = hits.every((n, i) => i === 0 || n >= hits[i - 1]);
-  check(hits[hits.length - 1] > hits[0] && grows && new Set(hits).size >= 3,
+  // Not strictly monotonic: the daemon re-bins every sample around its moving center estimate,
+  // so early on a region can drop out again. Overall the map must fill, in several steps.
+  check(hits[hits.length - 1] >= hits[0] + 10 && new Set(hits).size >= 3,
         `${tag}: coverage map fills while collecting (hit counts ${hits[0]} → ${hits[hits.length - 1]})`,
         hits.join(','));
 

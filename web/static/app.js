@@ -697,10 +697,19 @@
         hi[a] = Math.max(hi[a], shape.center[a] + reach);
       }
     }
-    if (!Number.isFinite(lo[0])) return { center: [0, 0, 0], half: 1 };
-    const center = [0, 1, 2].map((a) => (lo[a] + hi[a]) / 2);
-    const half = Math.max(...[0, 1, 2].map((a) => (hi[a] - lo[a]) / 2)) || 1;
-    return { center, half: half * 1.08 };
+    if (!Number.isFinite(lo[0])) return { center: [0, 0, 0], half: 1, origin: true };
+    const centerOf = () => [0, 1, 2].map((a) => (lo[a] + hi[a]) / 2);
+    const halfOf = () => Math.max(...[0, 1, 2].map((a) => (hi[a] - lo[a]) / 2)) || 1;
+    // Keep the origin in view unless it is far away, so the hard-iron offset shows as the
+    // distance between the axes' crossing and the middle of the cloud.
+    const origin = Math.hypot(...centerOf()) < 3 * halfOf();
+    if (origin) {
+      for (let a = 0; a < 3; a++) {
+        lo[a] = Math.min(lo[a], 0);
+        hi[a] = Math.max(hi[a], 0);
+      }
+    }
+    return { center: centerOf(), half: halfOf() * 1.08, origin };
   }
 
   const view = { yaw: -0.65, pitch: 0.35 };  // shared by both 3-D views, so they turn together
@@ -785,15 +794,17 @@
       return [width / 2 + u * scale, height / 2 - v * scale, depth];
     };
 
-    // axes through the frame's center, labelled at their positive ends
+    // axes through the origin (or the frame's center when the origin is far), labelled at
+    // their positive ends
     ctx.lineWidth = 1;
     ctx.font = '11px system-ui, sans-serif';
     ctx.textAlign = 'center';
     ctx.textBaseline = 'middle';
     const axisColors = ['#c62828', '#1a7f37', '#1f6feb'];
+    const through = data.frame.origin ? [0, 0, 0] : center;
     for (let a = 0; a < 3; a++) {
-      const end = [...center];
-      const start = [...center];
+      const end = [...through];
+      const start = [...through];
       end[a] += half;
       start[a] -= half;
       const [x0, y0] = toScreen(...start);
