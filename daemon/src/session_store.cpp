@@ -233,7 +233,10 @@ void SessionStore::flush_locked(Session& s) {
 void SessionStore::refresh_coverage_locked(Session& s) {
   const std::size_t count = s.samples.size();
   if (count < 8) return;
-  if (count != s.center_fitted_for) {
+  // Refit the center when the sample count grew by 10 % (at least 50): early on that is often,
+  // later rarely, and a session of an hour costs a handful of fits per minute.
+  const std::size_t refit_step = std::max<std::size_t>(50, s.center_fitted_for / 10);
+  if (!s.center || count >= s.center_fitted_for + refit_step) {
     s.center_fitted_for = count;
     const std::size_t stride = std::max<std::size_t>(1, count / kCenterFitSamples);
     std::vector<Eigen::Vector3d> subset;

@@ -19,6 +19,9 @@ namespace {
 constexpr std::chrono::milliseconds kFloodPeriod{2};
 // Bytes generated ahead when flooding (the pty buffer is ~4 KiB).
 constexpr std::size_t kFloodChunk = 4096;
+// Frames are generated on their own schedule but written at most this often: a USB bridge
+// batches too (the FTDI latency timer is 16 ms), and it halves the wake-ups at 160 Hz.
+constexpr std::chrono::milliseconds kMinWritePeriod{10};
 }  // namespace
 
 SimBridge::SimBridge(boost::asio::io_context& io, const sim::SimOptions& options)
@@ -62,7 +65,7 @@ void SimBridge::stop() {
 void SimBridge::schedule() {
   if (stopped_) return;
   if (period_.count() > 0)
-    timer_.expires_at(next_frame_at_);
+    timer_.expires_at(std::max(next_frame_at_, last_write_at_ + kMinWritePeriod));
   else
     timer_.expires_after(kFloodPeriod);
   timer_.async_wait([this](const boost::system::error_code& error) {
@@ -72,6 +75,7 @@ void SimBridge::schedule() {
 
 void SimBridge::on_timer() {
   const auto now = std::chrono::steady_clock::now();
+  last_write_at_ = now;
   auto more = [&] { return !count_ || simulator_.frames_emitted() < *count_; };
   if (period_.count() > 0) {
     // Behind by more than a second (suspended, debugger): skip ahead instead of bursting.

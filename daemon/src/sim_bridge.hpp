@@ -38,6 +38,7 @@ class SimBridge {
   std::optional<std::uint64_t> count_;  // frames to emit, nullopt = forever
   std::chrono::nanoseconds period_;     // 0 = as fast as the pty takes them
   std::chrono::steady_clock::time_point next_frame_at_;
+  std::chrono::steady_clock::time_point last_write_at_{};
   std::vector<std::uint8_t> pending_;  // bytes generated but not yet taken by the pty
   int master_fd_ = -1;
   int slave_fd_ = -1;  // held open so the master never sees "no slave" while the reader reopens
