@@ -30,13 +30,26 @@ target_link_libraries(magcald PRIVATE magcald_core magcal_warnings)
 
 install(TARGETS magcald RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
-# The unit, the udev rule and the example config. The unit names the installed binary and config.
-file(READ "${PROJECT_SOURCE_DIR}/systemd/magcald.service" _magcald_unit)
-string(REPLACE "/usr/local/bin/magcald" "${CMAKE_INSTALL_FULL_BINDIR}/magcald" _magcald_unit "${_magcald_unit}")
-string(REPLACE "/etc/magcal/magcald.conf" "${CMAKE_INSTALL_FULL_SYSCONFDIR}/magcal/magcald.conf"
-       _magcald_unit "${_magcald_unit}")
-file(GENERATE OUTPUT "${CMAKE_CURRENT_BINARY_DIR}/magcald.service" CONTENT "${_magcald_unit}")
-set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${PROJECT_SOURCE_DIR}/systemd/magcald.service")
-install(FILES "${CMAKE_CURRENT_BINARY_DIR}/magcald.service" DESTINATION lib/systemd/system)
+# The unit, the udev rule and the example config. The unit is written at install time so it names
+# the installed binary and config for the prefix given to `cmake --install --prefix` (/usr ->
+# /usr/bin/magcald and /etc/magcal/magcald.conf; /usr/local -> /usr/local/bin, /usr/local/etc).
+set(MAGCAL_UNIT_SOURCE "${PROJECT_SOURCE_DIR}/systemd/magcald.service")
+set(MAGCAL_CONF_SOURCE "${PROJECT_SOURCE_DIR}/systemd/magcald.conf")
+set(_magcal_install_code [[
+  if(CMAKE_INSTALL_PREFIX STREQUAL "/usr")
+    set(_magcal_etc "/etc")
+  else()
+    set(_magcal_etc "${CMAKE_INSTALL_PREFIX}/etc")
+  endif()
+  file(READ "@MAGCAL_UNIT_SOURCE@" _unit)
+  string(REPLACE "/usr/local/bin/magcald" "${CMAKE_INSTALL_PREFIX}/@CMAKE_INSTALL_BINDIR@/magcald" _unit "${_unit}")
+  string(REPLACE "/etc/magcal/magcald.conf" "${_magcal_etc}/magcal/magcald.conf" _unit "${_unit}")
+  set(_dir "$ENV{DESTDIR}${CMAKE_INSTALL_PREFIX}/lib/systemd/system")
+  message(STATUS "Installing: ${_dir}/magcald.service")
+  file(MAKE_DIRECTORY "${_dir}")
+  file(WRITE "${_dir}/magcald.service" "${_unit}")
+  file(INSTALL "@MAGCAL_CONF_SOURCE@" DESTINATION "${_magcal_etc}/magcal")  # adds DESTDIR itself
+]])
+string(CONFIGURE "${_magcal_install_code}" _magcal_install_code @ONLY)
+install(CODE "${_magcal_install_code}")
 install(FILES "${PROJECT_SOURCE_DIR}/systemd/99-magcal.rules" DESTINATION lib/udev/rules.d)
-install(FILES "${PROJECT_SOURCE_DIR}/systemd/magcald.conf" DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/magcal)

@@ -18,3 +18,8 @@ if(SYSTEMD_ANALYZE)
             -P ${CMAKE_CURRENT_SOURCE_DIR}/check_exposure.cmake)
   set_tests_properties(systemd_unit_exposure PROPERTIES LABELS no_sanitizer)
 endif()
+
+# cmake --install lays out bin, unit, udev rule and config (into a scratch DESTDIR).
+add_test(NAME daemon_install_layout
+  COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY_DIR} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/install-root
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/check_install.cmake)

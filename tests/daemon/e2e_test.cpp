@@ -379,6 +379,13 @@ TEST(Daemon, FullDiskIsReportedAndCollectionGoesOnInMemory) {
   // the same failure is provoked by replacing the session's directory, so the writes of
   // session.json fail instead (ENOTDIR).
   const bool mounted = ::mount("tmpfs", state.c_str(), "tmpfs", 0, "size=64k") == 0;
+  struct Unmount {
+    const fs::path& path;
+    bool mounted;
+    ~Unmount() {
+      if (mounted) ::umount2(path.c_str(), MNT_DETACH);  // also when an assertion returns early
+    }
+  } unmount{state, mounted};
   PtyPair pty;
   {
     auto daemon = daemon_on(pty.slave_path(), {}, state);
@@ -404,7 +411,6 @@ TEST(Daemon, FullDiskIsReportedAndCollectionGoesOnInMemory) {
     EXPECT_EQ(daemon->post("/fit").status, 200);
     EXPECT_TRUE(daemon->running());
   }
-  if (mounted) ::umount2(state.c_str(), MNT_DETACH);
 }
 
 TEST(Daemon, DamagedStateFilesAreSetAsideNotFatal) {
