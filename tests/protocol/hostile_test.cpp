@@ -135,7 +135,9 @@ TEST(Hostile, GarbageBurstsBetweenGoodDataLoseNothing) {
       // A text burst must end its line to leave the next line whole; binary needs no help.
       Bytes burst = random_bytes(1 + rng() % 300, rng());
       if (format != Format::binary) burst.push_back('\n');
-      stream = concat({stream, burst, good_tail(format)});
+      const Bytes tail = good_tail(format);
+      stream.insert(stream.end(), burst.begin(), burst.end());
+      stream.insert(stream.end(), tail.begin(), tail.end());
       sent += 2;
     }
     const Decoded d = decode(options_for(format), stream);
