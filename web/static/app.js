@@ -383,6 +383,7 @@
     const canvas = $('coverage');
     canvas.dataset.hit = String(count);
     canvas.dataset.total = String(total);
+    canvas.setAttribute('aria-label', `coverage map: ${count} of ${total} regions seen`);
     setText('coverage-pct', `${(fraction * 100).toFixed(0)} %`);
     $('coverage-bar').style.width = `${(fraction * 100).toFixed(1)}%`;
     if (hit !== coverageHit) {
@@ -805,8 +806,8 @@
     for (let a = 0; a < 3; a++) {
       const end = [...through];
       const start = [...through];
-      end[a] += half;
-      start[a] -= half;
+      end[a] = center[a] + half;  // spans the frame, wherever the axes cross
+      start[a] = center[a] - half;
       const [x0, y0] = toScreen(...start);
       const [x1, y1] = toScreen(...end);
       ctx.strokeStyle = axisColors[a];
@@ -817,7 +818,8 @@
       ctx.stroke();
       ctx.globalAlpha = 1;
       ctx.fillStyle = axisColors[a];
-      ctx.fillText('xyz'[a], x1 + (x1 - x0) * 0.04, y1 + (y1 - y0) * 0.04);
+      const clamp = (v, hi) => Math.max(7, Math.min(hi - 7, v));
+      ctx.fillText('xyz'[a], clamp(x1 + (x1 - x0) * 0.04, width), clamp(y1 + (y1 - y0) * 0.04, height));
     }
 
     if (data.shape) drawWireframe(ctx, data.shape, toScreen);
