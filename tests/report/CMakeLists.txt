@@ -12,6 +12,7 @@ target_link_libraries(fit_command_test
   PRIVATE magcal_report GTest::gtest_main nlohmann_json::nlohmann_json magcal_warnings)
 target_compile_definitions(fit_command_test PRIVATE
   MAGCAL_TESTDATA_DIR="${PROJECT_SOURCE_DIR}/testdata"
-  MAGCAL_PATH="$<TARGET_FILE:magcal>")
+  MAGCAL_PATH="$<TARGET_FILE:magcal>"
+  MAGCAL_C_COMPILER="${CMAKE_C_COMPILER}")  # compiles the C export in a test
 add_dependencies(fit_command_test magcal)
 gtest_discover_tests(fit_command_test)

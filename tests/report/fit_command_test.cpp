@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -11,7 +12,6 @@
 #include <fstream>
 #include <numbers>
 #include <random>
-#include <regex>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -44,6 +44,24 @@ std::string slurp(const fs::path& path) {
   std::stringstream text;
   text << in.rdbuf();
   return text.str();
+}
+
+// True when the text holds "nan" or "inf" (any case, "infinity" too) as a word of its own,
+// that is, not inside a longer word such as "information". (No std::regex: GCC 12's <regex>
+// trips -Wmaybe-uninitialized under the sanitizer build.)
+bool has_non_finite_word(const std::string& text) {
+  auto is_letter = [](char c) { return std::isalpha(static_cast<unsigned char>(c)) != 0; };
+  std::string lower = text;
+  for (char& c : lower) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  for (const std::string word : {"nan", "inf", "infinity"}) {
+    for (std::size_t at = lower.find(word); at != std::string::npos;
+         at = lower.find(word, at + 1)) {
+      const std::size_t end = at + word.size();
+      if ((at == 0 || !is_letter(lower[at - 1])) && (end == lower.size() || !is_letter(lower[end])))
+        return true;
+    }
+  }
+  return false;
 }
 
 std::string shell_quote(const std::string& text) {
@@ -87,8 +105,7 @@ class FitCommand : public ::testing::Test {
     result.out = slurp(out);
     result.err = slurp(err);
     // Whatever happened, no output may carry a NaN or an Inf.
-    static const std::regex non_finite("(^|[^a-z])(nan|inf|infinity)([^a-z]|$)", std::regex::icase);
-    EXPECT_FALSE(std::regex_search(result.out, non_finite)) << result.out;
+    EXPECT_FALSE(has_non_finite_word(result.out)) << result.out;
     return result;
   }
 
@@ -98,6 +115,14 @@ class FitCommand : public ::testing::Test {
 const std::string kBazhin = std::string(MAGCAL_TESTDATA_DIR) + "/bazhin-ellipsoid/mag_out.txt";
 const std::string kCkExplorer =
     std::string(MAGCAL_TESTDATA_DIR) + "/ck-explorer-accmag/acc_mag_log.csv";
+
+TEST(NonFiniteWord, FindsNanAndInfAsWordsOnly) {
+  EXPECT_TRUE(has_non_finite_word("{\"radius\": nan}"));
+  EXPECT_TRUE(has_non_finite_word("x = -Inf"));
+  EXPECT_TRUE(has_non_finite_word("Infinity"));
+  EXPECT_FALSE(has_non_finite_word("information about the nanotesla range"));
+  EXPECT_FALSE(has_non_finite_word("{\"radius\": 1.0}"));
+}
 
 TEST_F(FitCommand, BazhinCaptureFitsGood) {
   const RunResult r = run({kBazhin});
@@ -171,6 +196,49 @@ TEST_F(FitCommand, EveryExportFormatIsPrinted) {
   ASSERT_EQ(px4.exit_status, 0) << px4.err;
   EXPECT_NE(px4.out.find("param set CAL_MAG0_XODIAG "), std::string::npos) << px4.out;
   EXPECT_NE(px4.out.find("WARNING"), std::string::npos) << px4.out;  // units unknown
+}
+
+// The C export compiles as C and, applied as its comment says, calibrates a sample as the
+// result JSON's K and b do.
+TEST_F(FitCommand, CExportCompilesAndCalibratesLikeTheJson) {
+  const RunResult c = run({"--format", "c", kBazhin});
+  ASSERT_EQ(c.exit_status, 0) << c.err;
+  const RunResult j = run({kBazhin});
+  ASSERT_EQ(j.exit_status, 0) << j.err;
+  const json cal = json::parse(j.out).at("calibration");
+  const double m[3] = {-163, 64, 1};  // the capture's first sample
+
+  const fs::path source = write_file(
+      "apply.c", c.out +
+                     "#include <stdio.h>\n"
+                     "int main(void) {\n"
+                     "  const float m[3] = {-163.0f, 64.0f, 1.0f};\n"
+                     "  for (int i = 0; i < 3; ++i) {\n"
+                     "    float c = 0.0f;\n"
+                     "    for (int k = 0; k < 3; ++k) c += mag_K[i][k] * (m[k] - mag_b[k]);\n"
+                     "    printf(\"%.9g\\n\", (double)c);\n"
+                     "  }\n"
+                     "  return 0;\n"
+                     "}\n");
+  const fs::path program = dir_ / "apply";
+  const std::string compile = shell_quote(MAGCAL_C_COMPILER) + " -std=c99 -Wall -Werror -o " +
+                              shell_quote(program.string()) + " " + shell_quote(source.string());
+  ASSERT_EQ(std::system(compile.c_str()), 0) << compile << "\n" << c.out;
+  const fs::path printed = dir_ / "printed.txt";
+  ASSERT_EQ(
+      std::system((shell_quote(program.string()) + " >" + shell_quote(printed.string())).c_str()),
+      0);
+  std::istringstream values(slurp(printed));
+  for (std::size_t i = 0; i < 3; ++i) {
+    double expected = 0;
+    for (std::size_t k = 0; k < 3; ++k) {
+      expected += cal.at("K")[i][k].get<double>() * (m[k] - cal.at("b")[k].get<double>());
+    }
+    double actual = 0;
+    values >> actual;
+    // float arithmetic on |c| ~ 1: a few float epsilons.
+    EXPECT_NEAR(actual, expected, 1e-5) << "axis " << i;
+  }
 }
 
 TEST_F(FitCommand, EmptyFileIsAnInputError) {
