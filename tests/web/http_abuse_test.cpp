@@ -245,6 +245,54 @@ TEST_F(HttpAbuseTest, PartialPipelinedRequestTimesOutWithoutAWorker) {
               ms_since(start));
 }
 
+TEST_F(HttpAbuseTest, SlowReaderCannotHoldAWorker) {
+  ServerOptions options;
+  options.worker_threads = 1;
+  options.write_timeout = 300ms;  // so a whole reply gets 1.8 s
+  RunningServer server(service, options);
+  const std::size_t size = 32 * 1024 * 1024;
+  service.set_samples_bytes(size);
+  RawConnection slow(server.port(), 4096);
+  slow.send(request_text("GET", "/samples"));
+  const auto start = Clock::now();
+  // Meanwhile /status needs the only worker.
+  double status_ms = 0;
+  int status_code = 0;
+  std::thread status_client([&] {
+    std::this_thread::sleep_for(100ms);
+    const auto asked = Clock::now();
+    RawConnection conn(server.port());
+    conn.send(request_text("GET", "/status"));
+    status_code = conn.read_reply(8000ms).status;
+    status_ms = ms_since(asked);
+  });
+  // Reads 1 KiB every 100 ms: each single write wait stays under write_timeout.
+  std::size_t received = 0;
+  bool closed = false;
+  while (!closed && ms_since(start) < 10000) {
+    char chunk[1024];
+    pollfd p{slow.fd(), POLLIN, 0};
+    if (::poll(&p, 1, 100) > 0) {
+      const ssize_t n = ::recv(slow.fd(), chunk, sizeof chunk, 0);
+      if (n <= 0) {
+        closed = true;
+      } else {
+        received += static_cast<std::size_t>(n);
+      }
+    }
+    std::this_thread::sleep_for(100ms);
+  }
+  const double dropped_ms = ms_since(start);
+  status_client.join();
+  EXPECT_TRUE(closed) << "a slow reader kept the reply (and the only worker) going";
+  EXPECT_LT(received, size);
+  EXPECT_EQ(status_code, 200) << "the only worker stayed busy with the slow reader";
+  std::printf(
+      "[ measured ] slow reader reset after %.0f ms having read %zu of %zu bytes; "
+      "/status waiting behind it answered in %.0f ms\n",
+      dropped_ms, received, size, status_ms);
+}
+
 TEST_F(HttpAbuseTest, ConnectionsBeyondTheLimitAreClosedAndServiceRecovers) {
   ServerOptions options;
   options.max_connections = 10;

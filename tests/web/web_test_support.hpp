@@ -73,9 +73,13 @@ struct HttpReply {
 // One TCP connection to 127.0.0.1:port, blocking reads with a deadline.
 class RawConnection {
  public:
-  explicit RawConnection(int port) {
+  // receive_buffer > 0 fixes SO_RCVBUF (before connect, so the window stays that small).
+  explicit RawConnection(int port, int receive_buffer = 0) {
     fd_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
     if (fd_ < 0) throw std::runtime_error("socket failed");
+    if (receive_buffer > 0) {
+      ::setsockopt(fd_, SOL_SOCKET, SO_RCVBUF, &receive_buffer, sizeof receive_buffer);
+    }
     sockaddr_in addr{};
     addr.sin_family = AF_INET;
     addr.sin_port = htons(static_cast<std::uint16_t>(port));
@@ -278,7 +282,10 @@ class RecordingService : public Service {
   }
   Reply samples() override {
     record({"samples", nullptr, {}, {}});
-    return {200, nullptr, "x,y,z\n1,2,3\n", "text/csv; charset=utf-8"};
+    std::lock_guard lock(mutex_);
+    std::string csv = "x,y,z\n1,2,3\n";
+    while (csv.size() < samples_bytes_) csv += "-63,-209,-38\n";
+    return {200, nullptr, csv, "text/csv; charset=utf-8"};
   }
   Reply sessions() override {
     record({"sessions", nullptr, {}, {}});
@@ -311,6 +318,11 @@ class RecordingService : public Service {
     std::lock_guard lock(mutex_);
     return collecting_;
   }
+  // /samples returns at least this many bytes from now on.
+  void set_samples_bytes(std::size_t bytes) {
+    std::lock_guard lock(mutex_);
+    samples_bytes_ = bytes;
+  }
   // Every call throws this text from now on (it must never reach the client).
   void throw_from_now(std::string text) {
     std::lock_guard lock(mutex_);
@@ -333,6 +345,7 @@ class RecordingService : public Service {
   int sessions_started_ = 0;
   std::atomic<int> status_seq_{0};
   std::optional<std::string> throw_text_;
+  std::size_t samples_bytes_ = 0;
 };
 
 // An HttpServer serving `service` on a free loopback port from its own thread.

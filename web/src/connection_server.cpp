@@ -39,8 +39,9 @@ bool wait_writable(int fd, std::chrono::milliseconds timeout) {
   }
 }
 
-// Writes all of `data` or gives up after a write timeout per wait.
-bool send_all(int fd, const char* data, std::size_t size, std::chrono::milliseconds timeout) {
+// Writes all of `data`, or gives up when one wait exceeds `timeout` or `deadline` passes.
+bool send_all(int fd, const char* data, std::size_t size, std::chrono::milliseconds timeout,
+              Clock::time_point deadline = Clock::time_point::max()) {
   std::size_t sent = 0;
   while (sent < size) {
     const ssize_t n = ::send(fd, data + sent, size - sent, MSG_NOSIGNAL);
@@ -49,7 +50,10 @@ bool send_all(int fd, const char* data, std::size_t size, std::chrono::milliseco
     } else if (n < 0 && errno == EINTR) {
       continue;
     } else if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
-      if (!wait_writable(fd, timeout)) return false;
+      const auto now = Clock::now();
+      if (now >= deadline) return false;
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - now);
+      if (!wait_writable(fd, std::min(timeout, left + std::chrono::milliseconds(1)))) return false;
     } else {
       return false;
     }
@@ -122,6 +126,8 @@ void ConnectionStream::begin_request() {
   header_bytes_ = 0;
   header_lines_ = 0;
   header_deadline_ = Clock::now() + limits_.header_timeout;
+  reply_deadline_.reset();
+  unbounded_reply_ = false;
 }
 
 ConnectionStream::Wait ConnectionStream::wait_readable(Clock::time_point until) const {
@@ -231,7 +237,14 @@ bool ConnectionStream::read_body(std::size_t length, std::string& out) {
 
 ssize_t ConnectionStream::write(const char* ptr, size_t size) {
   if (rejected()) return -1;
-  if (!send_all(fd_, ptr, size, limits_.write_timeout)) return -1;
+  if (!reply_deadline_ && !unbounded_reply_) {
+    reply_deadline_ = Clock::now() + limits_.reply_timeout;
+  }
+  const auto deadline = unbounded_reply_ ? Clock::time_point::max() : *reply_deadline_;
+  if (!send_all(fd_, ptr, size, limits_.write_timeout, deadline)) {
+    write_failed_ = true;
+    return -1;
+  }
   return static_cast<ssize_t>(size);
 }
 
@@ -343,6 +356,13 @@ void ConnectionServer::request_stop() {
 
 void ConnectionServer::close_connection(std::unique_ptr<Connection> conn, bool linger) {
   const int fd = conn->stream.fd();
+  if (conn->stream.write_failed()) {
+    // Reset instead of a graceful close: otherwise the kernel keeps the unsent rest of the reply
+    // (megabytes of send buffer) for the slow reader.
+    const ::linger abort{1, 0};
+    ::setsockopt(fd, SOL_SOCKET, SO_LINGER, &abort, sizeof abort);
+    linger = false;
+  }
   if (linger && !stopping_) {
     // Let the reply reach the client before the close: closing with unread input sends an RST,
     // which can destroy the reply in the client's buffer. Drain briefly, bounded in time and bytes.

@@ -23,7 +23,9 @@
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -43,6 +45,7 @@ struct ConnectionLimits {
   std::chrono::milliseconds header_timeout{5000};  // whole request line + headers
   std::chrono::milliseconds read_timeout{5000};    // each read of a body
   std::chrono::milliseconds write_timeout{5000};   // each write
+  std::chrono::milliseconds reply_timeout{30000};  // a whole reply (not /events) to a slow reader
   std::chrono::milliseconds keep_alive_timeout{5000};
 };
 
@@ -79,6 +82,9 @@ class ConnectionStream final : public httplib::Stream {
   bool has_buffered() const { return read_pos_ < read_len_; }
   std::string_view buffered() const { return {buffer_ + read_pos_, read_len_ - read_pos_}; }
   // True once the stream has answered (414/431/408) and the connection is to be closed.
+  // The reply now being written may take longer than reply_timeout (an event stream).
+  void allow_unbounded_reply() { unbounded_reply_ = true; }
+  bool write_failed() const { return write_failed_; }  // timed out or reset: abort the socket
   bool rejected() const { return rejected_status_ != 0; }
   int rejected_status() const { return rejected_status_; }
   int fd() const { return fd_; }
@@ -103,6 +109,9 @@ class ConnectionStream final : public httplib::Stream {
   std::size_t header_bytes_ = 0;  // consumed in this request's header phase
   std::size_t header_lines_ = 0;
   int rejected_status_ = 0;  // the status the stream answered with, 0 = none
+  std::optional<Clock::time_point> reply_deadline_;  // from the reply's first write
+  bool unbounded_reply_ = false;
+  bool write_failed_ = false;
   char buffer_[4096];
   std::size_t read_pos_ = 0;
   std::size_t read_len_ = 0;

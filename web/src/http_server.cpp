@@ -273,6 +273,7 @@ struct HttpServer::Impl {
     limits.header_timeout = o.read_timeout;
     limits.read_timeout = o.read_timeout;
     limits.write_timeout = o.write_timeout;
+    limits.reply_timeout = 6 * o.write_timeout;
     limits.keep_alive_timeout = o.keep_alive_timeout;
     return limits;
   }
@@ -550,6 +551,9 @@ void HttpServer::Impl::serve_events(Response& res) {
 
   res.status = 200;
   res.set_header("X-Accel-Buffering", "no");
+  if (auto* conn = detail::ConnectionServer::current_connection()) {
+    conn->stream.allow_unbounded_reply();  // a stream lasts; each write still has write_timeout
+  }
   const auto interval = std::max(options.events_interval, std::chrono::milliseconds(10));
   res.set_chunked_content_provider(
       "text/event-stream",
