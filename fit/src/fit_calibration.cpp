@@ -11,6 +11,7 @@
 
 #include "ellipsoid_als.hpp"
 #include "magcal/fit/fit.hpp"
+#include "sphere_internal.hpp"
 
 namespace magcal::fit {
 namespace {
@@ -145,22 +146,24 @@ std::optional<Eigen::Matrix3d> k_from_a(const Eigen::Matrix3d& A, Form form, dou
 // Approximate geometric distance (input units) of each sample from the ellipsoid:
 // (g - 1) / |grad g| with g(m) = |L (m - b)|, L^T L = A. Isotropic sensor noise of sigma gives
 // distances of standard deviation sigma in every direction, however strong the soft iron.
-std::vector<double> geometric_residuals(const std::vector<Eigen::Vector3d>& samples,
-                                        const InputEllipsoid& e) {
+void geometric_residuals(const std::vector<Eigen::Vector3d>& samples, const InputEllipsoid& e,
+                         std::vector<double>& residuals) {
   const Eigen::Matrix3d L =
       k_from_a(e.A, Form::symmetric, 1.0).value_or(Eigen::Matrix3d::Identity());
+  const Eigen::Matrix3d LtL = L.transpose() * L;
   const double radius = mean_radius(e.A);
-  std::vector<double> residuals(samples.size());
+  residuals.resize(samples.size());
   for (std::size_t i = 0; i < samples.size(); ++i) {
-    const Eigen::Vector3d u = L * (samples[i] - e.b);
-    const double g = u.norm();
-    const double gradient = (L.transpose() * u).norm() / g;
-    residuals[i] = (g > 1e-12 && gradient > 0) ? (g - 1) / gradient : -radius;
+    const Eigen::Vector3d d = samples[i] - e.b;
+    const double g = (L * d).norm();
+    // |grad g| = |L^T L d| / g, so (g - 1) / |grad g| = (g - 1) g / |L^T L d|.
+    const double gradient_times_g = (LtL * d).norm();
+    residuals[i] = (g > 1e-12 && gradient_times_g > 0) ? (g - 1) * g / gradient_times_g : -radius;
   }
-  return residuals;
 }
 
-double median_of(std::vector<double> values) {
+// Median of `values`, which it reorders.
+double median_in_place(std::vector<double>& values) {
   if (values.empty()) return 0;
   const auto middle = values.begin() + static_cast<std::ptrdiff_t>(values.size() / 2);
   std::nth_element(values.begin(), middle, values.end());
@@ -287,13 +290,14 @@ RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model mode
     return out;
   }
   const std::size_t minimum = min_samples(model);
+  std::vector<double> residuals;
   std::vector<double> magnitudes(samples.size());
   std::vector<double> work(samples.size());
   std::vector<bool> next(samples.size(), false);
   // The fit that belongs to the selection held in `moments`.
   std::optional<InputEllipsoid> fitted = current_is_model ? current : std::nullopt;
   for (int iteration = 0; iteration < kMaxOutlierIterations; ++iteration) {
-    const std::vector<double> residuals = geometric_residuals(samples, *current);
+    geometric_residuals(samples, *current, residuals);
     for (std::size_t i = 0; i < residuals.size(); ++i) magnitudes[i] = std::abs(residuals[i]);
     work = magnitudes;
     if (iteration == 0) {
@@ -305,8 +309,7 @@ RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model mode
     } else {
       // Scale floor: exact (noise-free) data must not lose samples to rounding.
       const double floor = 1e-9 * mean_radius(current->A);
-      const double sigma = std::max(kMadToSigma * median_of(std::move(work)), floor);
-      work.resize(samples.size());
+      const double sigma = std::max(kMadToSigma * median_in_place(work), floor);
       for (std::size_t i = 0; i < samples.size(); ++i) {
         next[i] = magnitudes[i] <= kOutlierThreshold * sigma;
       }
@@ -466,35 +469,23 @@ CandidateOutcome fit_model(const std::vector<Eigen::Vector3d>& samples, Model mo
       std::max(largest_abs(r.K_stddev) / k_scale, largest_abs(r.b_stddev) / r.field_radius);
 
   // Verification on calibrated inliers, the same sphere fit on raw inliers.
-  std::vector<Eigen::Vector3d> raw_inliers;
-  std::vector<Eigen::Vector3d> calibrated;
-  raw_inliers.reserve(used);
-  calibrated.reserve(used);
-  for (std::size_t i = 0; i < samples.size(); ++i) {
-    if (!inlier[i]) continue;
-    raw_inliers.push_back(samples[i]);
-    calibrated.push_back(r.K * (samples[i] - r.b));
-  }
-  const auto verification = fit_sphere(calibrated);
-  const auto uncalibrated = fit_sphere(raw_inliers);
+  const auto verification = detail::fit_sphere_of(samples, &inlier, r.K, r.b);
+  const auto uncalibrated =
+      detail::fit_sphere_of(samples, &inlier, Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero());
   if (!verification || !uncalibrated) {
     out.refusal = {"NUMERICAL_FAILURE", "the verification sphere fit failed"};
     return out;
   }
-  r.verification = *verification;
-  r.uncalibrated = *uncalibrated;
-  r.coverage = compute_coverage(raw_inliers, r.b, r.K);
+  r.verification = verification->sphere;
+  r.uncalibrated = uncalibrated->sphere;
+  r.coverage = detail::coverage_of(samples, &inlier, r.b, r.K);
 
   // Thinness of the calibrated samples: a ring or a narrow band leaves one axis unseen.
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (const auto& c : calibrated) mean += c;
-  mean /= static_cast<double>(calibrated.size());
-  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
-  for (const auto& c : calibrated) covariance += (c - mean) * (c - mean).transpose();
-  const Eigen::Vector3d spread = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(covariance)
-                                     .eigenvalues()
-                                     .cwiseMax(0.0)
-                                     .cwiseSqrt();
+  const Eigen::Vector3d spread =
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(verification->covariance)
+          .eigenvalues()
+          .cwiseMax(0.0)
+          .cwiseSqrt();
   const double planarity = spread(2) > 0 ? spread(0) / spread(2) : 0;
 
   r.verdict = Verdict::good;

@@ -7,54 +7,105 @@
 #include <Eigen/Eigenvalues>
 
 #include "magcal/fit/fit.hpp"
+#include "sphere_internal.hpp"
 
 namespace magcal::fit {
 
-std::optional<SphereFit> fit_sphere(const std::vector<Eigen::Vector3d>& samples) {
-  if (samples.size() < 4) return std::nullopt;
-  const double count = static_cast<double>(samples.size());
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (const auto& m : samples) {
-    if (!m.allFinite()) return std::nullopt;
-    mean += m;
-  }
-  mean /= count;
-  double mean_square = 0;
-  for (const auto& m : samples) mean_square += (m - mean).squaredNorm();
-  const double scale = std::sqrt(mean_square / count);
-  if (!(scale > 0) || !std::isfinite(scale)) return std::nullopt;
+namespace detail {
 
-  // Linear least squares in centred, scaled coordinates x: |x|^2 = 2 c.x + k, k = r^2 - |c|^2.
-  Eigen::Matrix4d normal = Eigen::Matrix4d::Zero();
-  Eigen::Vector4d rhs = Eigen::Vector4d::Zero();
-  for (const auto& m : samples) {
-    const Eigen::Vector3d x = (m - mean) / scale;
-    const Eigen::Vector4d row(2 * x.x(), 2 * x.y(), 2 * x.z(), 1);
-    normal.selfadjointView<Eigen::Lower>().rankUpdate(row);
-    rhs += row * x.squaredNorm();
+std::optional<SphereWithSpread> fit_sphere_of(const std::vector<Eigen::Vector3d>& samples,
+                                              const std::vector<bool>* selected,
+                                              const Eigen::Matrix3d& K, const Eigen::Vector3d& b) {
+  const auto chosen = [selected](std::size_t i) { return selected == nullptr || (*selected)[i]; };
+  std::size_t used = 0;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    if (!chosen(i)) continue;
+    if (!samples[i].allFinite()) return std::nullopt;
+    mean += K * (samples[i] - b);
+    ++used;
   }
-  normal = normal.selfadjointView<Eigen::Lower>();
+  if (used < 4) return std::nullopt;
+  const double count = static_cast<double>(used);
+  mean /= count;
+  // Sums of x x^T, x and |x|^2 (x, |x|^2 x) in centred coordinates give the normal equations
+  // of the linear fit |x|^2 = 2 c.x + k, k = r^2 - |c|^2 (rows (2x, 1)).
+  Eigen::Matrix3d xx = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d x_sum = Eigen::Vector3d::Zero();
+  Eigen::Vector3d x_r2 = Eigen::Vector3d::Zero();
+  double r2_sum = 0;
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    if (!chosen(i)) continue;
+    const Eigen::Vector3d x = K * (samples[i] - b) - mean;
+    const double r2 = x.squaredNorm();
+    xx.noalias() += x * x.transpose();
+    x_sum += x;
+    x_r2 += r2 * x;
+    r2_sum += r2;
+  }
+  const double scale = std::sqrt(r2_sum / count);
+  if (!(scale > 0) || !std::isfinite(scale)) return std::nullopt;
+  // Scale to O(1) so that the eigenvalue test below is scale-free.
+  const double s1 = 1 / scale;
+  const double s2 = s1 * s1;
+  Eigen::Matrix4d normal;
+  normal.topLeftCorner<3, 3>() = 4 * xx * s2;
+  normal.topRightCorner<3, 1>() = 2 * x_sum * s1;
+  normal.bottomLeftCorner<1, 3>() = 2 * x_sum.transpose() * s1;
+  normal(3, 3) = count;
+  Eigen::Vector4d rhs;
+  rhs << 2 * x_r2 * s2 * s1, r2_sum * s2;
   Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> solver(normal);
   if (solver.info() != Eigen::Success) return std::nullopt;
   // Samples on a plane or a line leave the sphere undetermined.
   constexpr double kMinEigenRatio = 1e-10;
   if (!(solver.eigenvalues()(0) > kMinEigenRatio * solver.eigenvalues()(3))) return std::nullopt;
   const Eigen::Vector4d solution = normal.ldlt().solve(rhs);
-  SphereFit fit;
-  fit.center = mean + scale * solution.head<3>();
+  SphereWithSpread out;
+  const Eigen::Vector3d center_offset = scale * solution.head<3>();  // from the mean
+  out.sphere.center = mean + center_offset;
   double sum = 0;
-  for (const auto& m : samples) sum += (m - fit.center).norm();
-  fit.radius = sum / count;
-  double spread = 0;
-  for (const auto& m : samples) {
-    const double deviation = (m - fit.center).norm() - fit.radius;
-    spread += deviation * deviation;
+  double sum_sq = 0;
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    if (!chosen(i)) continue;
+    const double distance = (K * (samples[i] - b) - out.sphere.center).norm();
+    sum += distance;
+    sum_sq += distance * distance;
   }
-  fit.radius_std = std::sqrt(spread / count);
-  if (!fit.center.allFinite() || !std::isfinite(fit.radius) || !std::isfinite(fit.radius_std)) {
+  out.sphere.radius = sum / count;
+  out.sphere.radius_std =
+      std::sqrt(std::max(0.0, sum_sq / count - out.sphere.radius * out.sphere.radius));
+  out.covariance = xx / count;
+  if (!out.sphere.center.allFinite() || !std::isfinite(out.sphere.radius) ||
+      !std::isfinite(out.sphere.radius_std)) {
     return std::nullopt;
   }
-  return fit;
+  return out;
+}
+
+Coverage coverage_of(const std::vector<Eigen::Vector3d>& samples, const std::vector<bool>* selected,
+                     const Eigen::Vector3d& center, const Eigen::Matrix3d& K) {
+  Coverage coverage;
+  coverage.regions_total = kCoverageRegions;
+  coverage.hit.assign(static_cast<std::size_t>(kCoverageRegions), false);
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    if (selected != nullptr && !(*selected)[i]) continue;
+    const int region = region_of_direction(K * (samples[i] - center));
+    if (region >= 0) coverage.hit[static_cast<std::size_t>(region)] = true;
+  }
+  coverage.regions_hit =
+      static_cast<int>(std::count(coverage.hit.begin(), coverage.hit.end(), true));
+  coverage.fraction = static_cast<double>(coverage.regions_hit) / kCoverageRegions;
+  return coverage;
+}
+
+}  // namespace detail
+
+std::optional<SphereFit> fit_sphere(const std::vector<Eigen::Vector3d>& samples) {
+  const auto fit =
+      detail::fit_sphere_of(samples, nullptr, Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero());
+  if (!fit) return std::nullopt;
+  return fit->sphere;
 }
 
 int region_of_direction(const Eigen::Vector3d& direction) {
@@ -72,17 +123,7 @@ int region_of_direction(const Eigen::Vector3d& direction) {
 
 Coverage compute_coverage(const std::vector<Eigen::Vector3d>& samples,
                           const Eigen::Vector3d& center, const Eigen::Matrix3d& K) {
-  Coverage coverage;
-  coverage.regions_total = kCoverageRegions;
-  coverage.hit.assign(static_cast<std::size_t>(kCoverageRegions), false);
-  for (const auto& m : samples) {
-    const int region = region_of_direction(K * (m - center));
-    if (region >= 0) coverage.hit[static_cast<std::size_t>(region)] = true;
-  }
-  coverage.regions_hit =
-      static_cast<int>(std::count(coverage.hit.begin(), coverage.hit.end(), true));
-  coverage.fraction = static_cast<double>(coverage.regions_hit) / kCoverageRegions;
-  return coverage;
+  return detail::coverage_of(samples, nullptr, center, K);
 }
 
 const char* to_string(Model model) {

@@ -1,0 +1,27 @@
+// Sphere fit and coverage over a selection of samples mapped by K (m - b), without copying them.
+#pragma once
+
+#include <optional>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "magcal/fit/fit.hpp"
+
+namespace magcal::fit::detail {
+
+struct SphereWithSpread {
+  SphereFit sphere;
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();  // of the mapped points, about their mean
+};
+
+// Sphere fit of p_i = K (m_i - b) over the samples with selected[i] (all when selected is null).
+std::optional<SphereWithSpread> fit_sphere_of(const std::vector<Eigen::Vector3d>& samples,
+                                              const std::vector<bool>* selected,
+                                              const Eigen::Matrix3d& K, const Eigen::Vector3d& b);
+
+// compute_coverage over the selected samples.
+Coverage coverage_of(const std::vector<Eigen::Vector3d>& samples, const std::vector<bool>* selected,
+                     const Eigen::Vector3d& center, const Eigen::Matrix3d& K);
+
+}  // namespace magcal::fit::detail
