@@ -312,6 +312,26 @@ TEST_F(HttpServerTest, ExceptionBecomesGeneric500WithoutItsText) {
   EXPECT_EQ(http(server.port(), "GET", "/health").status, 200);
 }
 
+TEST_F(HttpServerTest, AccessLogIsOneLinePerRequestWhateverThePath) {
+  ServerOptions options;
+  options.access_log = true;
+  RunningServer server(service, options);
+  ::testing::internal::CaptureStderr();
+  http(server.port(), "GET", "/status");
+  http(server.port(), "GET", "/x%0A%3C0%3Eforged%20emergency");
+  service.throw_from_now("boom\n<0>forged too");
+  http(server.port(), "GET", "/status");
+  const std::string log = ::testing::internal::GetCapturedStderr();
+  EXPECT_NE(log.find("<7>magcal-web: 127.0.0.1 GET /status 200\n"), std::string::npos) << log;
+  EXPECT_NE(log.find("404"), std::string::npos) << log;
+  std::istringstream lines(log);
+  std::string line;
+  while (std::getline(lines, line)) {
+    EXPECT_TRUE(line.rfind("<7>magcal-web: ", 0) == 0 || line.rfind("<3>magcal-web: ", 0) == 0)
+        << "forged log line: " << line;
+  }
+}
+
 TEST_F(HttpServerTest, MetricsAddHttpCountersToTheService) {
   RunningServer server(service, {});
   http(server.port(), "GET", "/nope");

@@ -38,6 +38,24 @@ constexpr const char* kPagePolicy =
 
 constexpr std::size_t kMaxJsonDepth = 32;  // our bodies are flat; deeper is an attack
 
+// For log lines: a decoded path may hold "%0A<0>..." — one request must make one log line at the
+// priority we choose, so control characters are escaped and the length is capped.
+std::string printable(std::string_view text) {
+  std::string out;
+  for (char c : text.substr(0, 300)) {
+    const auto u = static_cast<unsigned char>(c);
+    if (u < 0x20 || u == 0x7f) {
+      char hex[5];
+      std::snprintf(hex, sizeof hex, "\\x%02x", u);
+      out += hex;
+    } else {
+      out += c;
+    }
+  }
+  if (text.size() > 300) out += "...";
+  return out;
+}
+
 std::string to_json_text(const nlohmann::json& value) {
   // Invalid UTF-8 from a label is replaced, never an exception on the way out.
   return value.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
@@ -358,8 +376,8 @@ void HttpServer::Impl::configure() {
     }
     // The text stays in the log: it may name files or internals (httplib 0.11.4 would put it
     // in an EXCEPTION_WHAT response header).
-    std::fprintf(stderr, "<3>magcal-web: %s %s failed: %s\n", req.method.c_str(), req.path.c_str(),
-                 what.c_str());
+    std::fprintf(stderr, "<3>magcal-web: %s %s failed: %s\n", printable(req.method).c_str(),
+                 printable(req.path).c_str(), printable(what).c_str());
     res = Response();
     res.headers = {{"X-Content-Type-Options", "nosniff"}, {"Cache-Control", "no-store"}};
     set_error(res, 500, "INTERNAL", "internal error");
@@ -368,7 +386,7 @@ void HttpServer::Impl::configure() {
     count(res.status);
     if (options.access_log) {
       std::fprintf(stderr, "<7>magcal-web: %s %s %s %d\n", req.remote_addr.c_str(),
-                   req.method.c_str(), req.path.c_str(), res.status);
+                   printable(req.method).c_str(), printable(req.path).c_str(), res.status);
     }
   });
   server.set_direct_reply_observer([this](int status) { count(status); });
@@ -566,7 +584,8 @@ void HttpServer::Impl::serve_events(Response& res) {
         try {
           event = "event: status\ndata: " + to_json_text(service.status()) + "\n\n";
         } catch (const std::exception& e) {
-          std::fprintf(stderr, "<3>magcal-web: /events status failed: %s\n", e.what());
+          std::fprintf(stderr, "<3>magcal-web: /events status failed: %s\n",
+                       printable(e.what()).c_str());
           return false;  // ends the stream
         }
         if (!sink.write(event.data(), event.size())) return false;  // the client went away
