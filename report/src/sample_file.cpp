@@ -148,6 +148,8 @@ class SampleFileReader {
     file_.samples.push_back(sample);
   }
 
+  void reserve(std::size_t lines) { file_.samples.reserve(lines); }
+
   SampleFile finish() {
     if (needs_header_ && !file_.header) {
       throw SampleFileError(0, "--columns names columns but the file has no header line");
@@ -260,14 +262,27 @@ class SampleFileReader {
 }  // namespace
 
 SampleFile read_sample_file(std::istream& in, const SampleFileOptions& options) {
-  SampleFileReader reader(options);
-  std::string line;
-  std::size_t line_number = 0;
-  while (std::getline(in, line)) {
-    ++line_number;
-    reader.feed(line, line_number);
+  // Read everything first, then split lines in memory: per-line std::getline was the reader's
+  // main cost on a 1e5-line file.
+  std::string text;
+  char chunk[1 << 16];
+  while (in.read(chunk, sizeof chunk) || in.gcount() > 0) {
+    text.append(chunk, static_cast<std::size_t>(in.gcount()));
   }
-  if (in.bad()) throw SampleFileError(0, "read error after line " + std::to_string(line_number));
+  if (in.bad()) throw SampleFileError(0, "read error");
+
+  SampleFileReader reader(options);
+  reader.reserve(static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n')) + 1);
+  const std::string_view all(text);
+  std::size_t line_number = 0;
+  std::size_t start = 0;
+  while (start < all.size()) {
+    std::size_t end = all.find('\n', start);
+    if (end == std::string_view::npos) end = all.size();
+    ++line_number;
+    reader.feed(all.substr(start, end - start), line_number);
+    start = end + 1;
+  }
   return reader.finish();
 }
 
