@@ -273,7 +273,9 @@ SampleFile read_sample_file(std::istream& in, const SampleFileOptions& options) 
 
   SampleFileReader reader(options);
   reader.reserve(static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n')) + 1);
-  const std::string_view all(text);
+  std::string_view all(text);
+  // A UTF-8 byte order mark (spreadsheet CSV exports write one) would glue onto the first name.
+  if (all.substr(0, 3) == "\xEF\xBB\xBF") all.remove_prefix(3);
   std::size_t line_number = 0;
   std::size_t start = 0;
   while (start < all.size()) {

@@ -77,6 +77,9 @@ TEST(SampleFile, KeepsTheHeaderNamesAndTheChosenColumns) {
   EXPECT_EQ(*file.header, (std::vector<std::string>{"ax", "ay", "az", "mx", "my", "mz"}));
   EXPECT_EQ(file.columns, (std::array<std::size_t, 3>{3, 4, 5}));
 
+  const SampleFile with_bom = read("\xEF\xBB\xBFmx,my,mz\n1,2,3\n", {"mx", "my", "mz"});
+  EXPECT_EQ(with_bom.samples.at(0), Eigen::Vector3d(1, 2, 3));
+
   const SampleFile no_header = read("1 2 3\n");
   EXPECT_FALSE(no_header.header.has_value());
 }
