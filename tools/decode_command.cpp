@@ -183,6 +183,8 @@ int run_decode_command(int argc, char** argv) {
     decoder->feed(chunk.data(), static_cast<std::size_t>(n), samples);
     for (const protocol::Sample& s : samples) out.sample(s);
     decoded += samples.size();
+    // A short read means the input is idle (a live tty, a pipe): show what came, don't hold it.
+    if (static_cast<std::size_t>(n) < chunk.size()) out.flush();
     if (out.failed()) break;  // stdout closed (e.g. piped into head): stop quietly
   }
   if (fd != STDIN_FILENO) ::close(fd);

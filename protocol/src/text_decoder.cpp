@@ -1,7 +1,8 @@
 // The text decoders: `ascii` ("x,y,z", "x y z", "x=.. y=.. z=..", optional labels) and
 // `motioncal` ("Raw:ax,ay,az,gx,gy,gz,mx,my,mz"). Both cut the stream into lines the same way.
 //
-// Resync policy: a line ends at CR or LF (so CRLF is a line and an empty line). A line that does
+// Resync policy: a line ends at CR or LF (so CRLF is a line and an empty line, which is skipped
+// without a count). A line that does
 // not parse is counted in bad_lines and dropped whole; decoding resumes with the next line. A
 // line longer than kMaxLineBytes is counted once and skipped up to the next CR/LF, so memory is
 // bounded. Any byte outside printable ASCII (and tab) makes its line bad: that is how UART noise
@@ -251,10 +252,7 @@ class TextDecoder : public Decoder {
 
   void finish_line(const char* text, std::size_t size, std::vector<Sample>& out) {
     state_ = LineState::line_start;
-    if (size == 0) {
-      ++counters_.lines_ignored;  // the LF of a CRLF, or a blank line
-      return;
-    }
+    if (size == 0) return;  // the LF of a CRLF, or a blank line: not worth a count
     for (std::size_t k = 0; k < size; ++k) {
       if (!is_text_byte(static_cast<unsigned char>(text[k]))) {
         reject(size);

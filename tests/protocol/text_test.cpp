@@ -152,7 +152,7 @@ TEST(MotionCalDecoder, UniAndCalLinesAreIgnoredNotBad) {
                                     "Raw:0,0,8192,0,0,0,452,-17,1999\r\n"));
   ASSERT_EQ(d.samples.size(), 1u);
   EXPECT_EQ(d.counters.bad_lines, 0u);
-  EXPECT_EQ(d.counters.lines_ignored, 2u + 3u);  // two lines and three LFs of CRLFs
+  EXPECT_EQ(d.counters.lines_ignored, 2u);  // Uni: and Cal1: (empty lines are not counted)
 }
 
 TEST(MotionCalDecoder, FieldsAreTenthsOfMicrotesla) {

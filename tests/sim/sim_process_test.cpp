@@ -2,6 +2,7 @@
 // read, signals, a reader that goes away, and bad command lines.
 #include <fcntl.h>
 #include <poll.h>
+#include <pty.h>
 #include <termios.h>
 #include <unistd.h>
 
@@ -218,6 +219,45 @@ TEST_F(SimProcess, SigtermStopsCleanlyAndSamplesMatchWhatWasWritten) {
   io.stderr_path = path("counters.json");
   ASSERT_EQ(run({kMagcal, "decode", "--format", "ascii", path("capture.txt")}, io), 0);
   EXPECT_EQ(read_decoded(path("decoded.txt")).size(), sent.size());
+}
+
+TEST_F(SimProcess, OutputToATtySetsItRawAndDeliversEveryFrame) {
+  int master = -1, slave = -1;
+  char slave_name[256] = {};
+  ASSERT_EQ(::openpty(&master, &slave, slave_name, nullptr, nullptr), 0);
+  termios cooked{};
+  ASSERT_EQ(::tcgetattr(slave, &cooked), 0);
+  ASSERT_NE(cooked.c_lflag & ICANON, 0u);  // a fresh pty is cooked: the sim must change that
+  const Child sim = spawn({kSim, "--rate", "0", "--count", "3000", "--seed", "12", "--output",
+                           slave_name, "--samples-out", path("sent.txt")});
+  // Read the master side while the sim writes (the pty buffer is only a few KB).
+  std::vector<std::uint8_t> bytes;
+  std::array<std::uint8_t, 4096> chunk{};
+  for (;;) {
+    pollfd p{master, POLLIN, 0};
+    if (::poll(&p, 1, 2000) <= 0) break;  // quiet for 2 s after the sim is done
+    const ssize_t n = ::read(master, chunk.data(), chunk.size());
+    if (n <= 0) break;
+    bytes.insert(bytes.end(), chunk.begin(), chunk.begin() + n);
+  }
+  ASSERT_EQ(wait_for(sim), 0);
+  termios after{};
+  ASSERT_EQ(::tcgetattr(slave, &after), 0);
+  EXPECT_EQ(after.c_lflag & (ICANON | ECHO), 0u);
+  EXPECT_EQ(after.c_oflag & OPOST, 0u);  // no LF -> CRLF translation of binary data
+  ::close(slave);
+  ::close(master);
+  EXPECT_EQ(bytes.size(), 3000u * 16u);
+  protocol::DecoderOptions options;
+  options.format = protocol::Format::binary;
+  auto decoder = protocol::make_decoder(options);
+  std::vector<protocol::Sample> samples;
+  decoder->feed(bytes.data(), bytes.size(), samples);
+  const auto sent = read_sent(path("sent.txt"));
+  ASSERT_EQ(samples.size(), sent.size());
+  for (std::size_t i = 0; i < sent.size(); ++i) {
+    ASSERT_EQ((std::array<double, 3>{samples[i].x, samples[i].y, samples[i].z}), sent[i].xyz);
+  }
 }
 
 char process_state(pid_t pid) {

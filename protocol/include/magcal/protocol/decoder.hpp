@@ -47,7 +47,8 @@ struct DecoderCounters {
   // Added by the protocol owner:
   std::uint64_t sequence_restarts = 0;  // sequence went backwards/repeated (bridge reset): no gap
   std::uint64_t lines_ignored = 0;      // well-formed lines carrying no magnetometer sample
-                                        // (MotionCal "Uni:"/"Cal1:"/"Cal2:", empty lines)
+                                        // (MotionCal "Uni:"/"Cal1:"/"Cal2:"); empty lines
+                                        // are skipped without a count
 };
 
 // Longest text line accepted, in bytes without its line end. A longer line is counted in
