@@ -1,0 +1,19 @@
+# Fault tests of magcald (issue 6): the real daemon binary on real ptys and a real state dir,
+# driven over real HTTP (tests/support's harness). Each gtest runs as its own ctest test, so in
+# its own process (the storage tests unshare a private mount namespace).
+set_property(DIRECTORY PROPERTY LABELS faults)  # every test of this directory
+
+function(magcal_fault_test target)
+  add_executable(${target} ${ARGN})
+  target_link_libraries(${target} PRIVATE magcal_test_support magcal_sim magcal_protocol
+    GTest::gtest_main Threads::Threads magcal_warnings)
+endfunction()
+
+# A few seconds each.
+magcal_fault_test(magcal_fault_tests
+  device_faults_test.cpp corrupt_state_test.cpp storage_faults_test.cpp)
+gtest_discover_tests(magcal_fault_tests DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
+# 100 replugs and 20 kill -9 rounds: 15-60 s each.
+magcal_fault_test(magcal_fault_slow_tests replug_test.cpp kill9_test.cpp)
+gtest_discover_tests(magcal_fault_slow_tests DISCOVERY_TIMEOUT 30
+  PROPERTIES LABELS slow TIMEOUT 300)

@@ -1,0 +1,99 @@
+// 100 unplug/replug cycles: the device path is a symlink (as udev's /dev/serial/by-id link) that
+// is repointed to a fresh pty pair each cycle; closing the old master is the pulled cable.
+// Every cycle must resume collection into the same session, and afterwards the daemon must hold
+// the same number of fds (exactly one pty: the current one) and about the same memory.
+#include "fault_support.hpp"
+
+namespace magcal::faults {
+namespace {
+
+constexpr int kCycles = 100;
+constexpr int kFramesPerCycle = 10;
+constexpr int kWarmUpCycles = 3;  // first allocations of the reconnect path happen here
+// Memory allowed to grow over the 100 cycles. What grows by design is the session's samples
+// (24 bytes each, 1000 of them here: 24 kB); a leak of one pty fd, buffer or decoder per cycle
+// would be 100 of them.
+constexpr std::size_t kRssGrowthLimitKb = 2048;
+
+// Replaces `link` by a symlink to `target` atomically (rename over it), as udev does.
+void repoint(const fs::path& link, const std::string& target) {
+  const fs::path temp = link.string() + ".new";
+  fs::remove(temp);
+  fs::create_symlink(target, temp);
+  fs::rename(temp, link);
+}
+
+TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
+  TempDir dir("magcal-replug");
+  const fs::path link = dir.path() / "bridge";
+  auto pty = std::make_unique<PtyPair>();
+  repoint(link, pty->slave_path());
+  auto daemon = daemon_on(link.string(), {"--reconnect-max", "0.2"});
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  Bridge bridge(11);
+
+  std::uint64_t expected = 0;
+  std::uint64_t cycles_done = 0;
+  // One cycle: unplug, see it, replug at the same path, see it, stream, see the samples.
+  auto cycle = [&]() -> ::testing::AssertionResult {
+    pty->close_master();
+    if (!wait_until([&] { return !connected(*daemon); }, 2s))
+      return ::testing::AssertionFailure() << "unplug not seen within 2 s";
+    pty = std::make_unique<PtyPair>();
+    repoint(link, pty->slave_path());
+    if (!wait_until([&] { return connected(*daemon); }, 3s))
+      return ::testing::AssertionFailure() << "replug not seen within 3 s";
+    bridge.send(*pty, kFramesPerCycle);
+    expected += kFramesPerCycle;
+    json status;
+    const bool resumed = wait_until(
+        [&] {
+          status = daemon->status();
+          return status.is_object() && status["session"].is_object() &&
+                 status["session"]["samples"] == expected;
+        },
+        3s);
+    if (!resumed) return ::testing::AssertionFailure() << "no resume: " << status.dump();
+    if (status["session"]["id"] != id || status["session"]["state"] != "collecting")
+      return ::testing::AssertionFailure() << "not the same session: " << status.dump();
+    ++cycles_done;
+    return ::testing::AssertionSuccess();
+  };
+
+  bridge.send(*pty, kFramesPerCycle);
+  expected += kFramesPerCycle;
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == expected; }, 5s));
+  for (int i = 0; i < kWarmUpCycles; ++i) ASSERT_TRUE(cycle()) << "warm-up cycle " << i;
+
+  const std::size_t fds_before = settled_fd_count(*daemon);
+  const std::size_t rss_before_kb = daemon->vm_rss_kb();
+  const auto began = Clock::now();
+  for (int i = 0; i < kCycles; ++i)
+    ASSERT_TRUE(cycle()) << "cycle " << i << "\n" << daemon->log_text().substr(0, 4000);
+  const double seconds = std::chrono::duration<double>(Clock::now() - began).count();
+  const std::size_t fds_after = settled_fd_count(*daemon);
+  const std::size_t rss_after_kb = daemon->vm_rss_kb();
+
+  const json status = daemon->status();
+  std::cout << "[ figures  ] " << kCycles << " replug cycles in " << seconds << " s; fds "
+            << fds_before << " -> " << fds_after << "; RSS " << rss_before_kb << " -> "
+            << rss_after_kb << " kB; reconnects " << status["device"]["reconnects"] << "\n";
+  EXPECT_EQ(fds_after, fds_before)
+      << "the daemon's fd count changed over " << kCycles << " replugs";
+  const auto ptys = open_ptys(*daemon);
+  ASSERT_EQ(ptys.size(), 1u) << "the daemon holds old ptys open";
+  EXPECT_EQ(ptys[0], pty->slave_path());
+  EXPECT_LT(rss_after_kb, rss_before_kb + kRssGrowthLimitKb);
+  EXPECT_EQ(status["device"]["reconnects"], cycles_done);
+  // Every frame sent arrived, once: the counters are cumulative over all connections.
+  EXPECT_EQ(status["counters"]["frames_ok"], expected);
+  EXPECT_EQ(status["counters"]["sequence_gaps"], 0);
+  EXPECT_EQ(status["counters"]["bad_crc"], 0);
+  const auto kept = parse_samples_csv(daemon->get("/samples").body);
+  EXPECT_EQ(kept, bridge.sent());
+}
+
+}  // namespace
+}  // namespace magcal::faults

@@ -1,0 +1,219 @@
+// The state dir stops taking writes in the middle of a collection. We run as root, so chmod
+// would not stop a write; what does, even for root:
+//   ENOSPC  the state dir is a 256 KiB tmpfs that the test fills with a file mid-collection,
+//   EROFS   the state dir's tmpfs is remounted read-only (between sessions: the kernel refuses
+//           a read-only remount while a file is open for writing, EBUSY).
+// The mounts are made in a private mount namespace of this test process (unshare(CLONE_NEWNS)),
+// so they are invisible outside and vanish with the process even if the test dies. This needs
+// CAP_SYS_ADMIN (root, as CI runs); without it the test fails saying so.
+// Expected: /status storage.ok = false with the kernel's error, a log line, collection goes on
+// in memory, no crash; when space returns the daemon writes everything it held (no hole).
+#include <fcntl.h>
+#include <sched.h>
+#include <sys/mount.h>
+
+#include <cstring>
+
+#include "fault_support.hpp"
+
+namespace magcal::faults {
+namespace {
+
+// Enters a private mount namespace; "" on success, else why not.
+std::string enter_private_mount_namespace() {
+  if (::unshare(CLONE_NEWNS) != 0)
+    return std::string("unshare(CLONE_NEWNS): ") + std::strerror(errno);
+  if (::mount(nullptr, "/", nullptr, MS_REC | MS_PRIVATE, nullptr) != 0)
+    return std::string("mount --make-rprivate /: ") + std::strerror(errno);
+  return {};
+}
+
+// A tmpfs of `size` mounted on `where` for the object's lifetime.
+class TinyTmpfs {
+ public:
+  TinyTmpfs(const fs::path& where, const std::string& size) : where_(where) {
+    const std::string options = "size=" + size + ",mode=0755";
+    if (::mount("tmpfs", where.c_str(), "tmpfs", MS_NOSUID | MS_NODEV, options.c_str()) != 0)
+      error_ = std::string("mount -t tmpfs: ") + std::strerror(errno);
+  }
+  ~TinyTmpfs() {
+    if (error_.empty()) ::umount2(where_.c_str(), MNT_DETACH);
+  }
+  TinyTmpfs(const TinyTmpfs&) = delete;
+  TinyTmpfs& operator=(const TinyTmpfs&) = delete;
+  const std::string& error() const { return error_; }
+  // Remounts read-only or read-write; "" on success.
+  std::string remount(bool read_only) {
+    const unsigned long flags = MS_REMOUNT | MS_NOSUID | MS_NODEV | (read_only ? MS_RDONLY : 0);
+    if (::mount("tmpfs", where_.c_str(), "tmpfs", flags, nullptr) != 0) return std::strerror(errno);
+    return {};
+  }
+
+ private:
+  fs::path where_;
+  std::string error_;
+};
+
+// Writes a file until the file system is full; returns the bytes written.
+std::size_t fill(const fs::path& file) {
+  const int fd = ::open(file.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) return 0;
+  const std::vector<char> block(4096, 'f');
+  std::size_t written = 0;
+  while (true) {
+    const ssize_t n = ::write(fd, block.data(), block.size());
+    if (n <= 0) break;
+    written += static_cast<std::size_t>(n);
+  }
+  ::close(fd);
+  return written;
+}
+
+TEST(StorageFaults, FullDiskMidCollectionIsReportedAndEverythingIsWrittenWhenSpaceReturns) {
+  const std::string no_namespace = enter_private_mount_namespace();
+  ASSERT_EQ(no_namespace, "") << "this test needs CAP_SYS_ADMIN to mount a tmpfs";
+  TempDir dir("magcal-enospc");
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  TinyTmpfs tmpfs(state, "256k");
+  ASSERT_EQ(tmpfs.error(), "");
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state);
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201);
+  const std::string id = started.json()["id"];
+  const fs::path samples_file = state / "sessions" / id / "samples.csv";
+  Bridge bridge(61);
+  Streamer streamer(bridge, pty.master_fd(), 200);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) >= 200; }, 5s));
+  EXPECT_EQ(daemon->status()["storage"]["ok"], true);
+
+  // The disk fills up.
+  const std::size_t filler_bytes = fill(state / "filler");
+  json storage;
+  const auto filled = Clock::now();
+  ASSERT_TRUE(wait_until(
+      [&] {
+        storage = daemon->status()["storage"];
+        return storage["ok"] == false;
+      },
+      10s))
+      << "a full disk was not reported: " << storage.dump();
+  const double seconds_to_report = std::chrono::duration<double>(Clock::now() - filled).count();
+  EXPECT_NE(storage["error"].get<std::string>().find("No space left on device"), std::string::npos)
+      << storage.dump();
+  EXPECT_TRUE(wait_until(
+      [&] { return daemon->log_text().find("collection goes on in memory") != std::string::npos; },
+      2s))
+      << daemon->log_text();
+
+  // Collection goes on in memory; the API keeps working, a fit too.
+  const std::uint64_t samples_when_full = session_samples(*daemon);
+  std::this_thread::sleep_for(1500ms);
+  const std::uint64_t samples_later = session_samples(*daemon);
+  EXPECT_GE(samples_later, samples_when_full + 200) << "collection stalled on a full disk";
+  EXPECT_EQ(daemon->status()["storage"]["ok"], false);
+  EXPECT_EQ(daemon->post("/fit").status, 200);
+  EXPECT_NE(daemon->get("/metrics").body.find("magcal_storage_ok 0"), std::string::npos);
+  const std::size_t file_size_while_full = fs::file_size(samples_file);
+
+  // Space returns: the daemon writes everything it held and says so.
+  fs::remove(state / "filler");
+  const auto freed = Clock::now();
+  ASSERT_TRUE(wait_until(
+      [&] {
+        storage = daemon->status()["storage"];
+        return storage["ok"] == true;
+      },
+      10s))
+      << "storage did not recover: " << storage.dump() << "\n"
+      << daemon->log_text();
+  const double seconds_to_recover = std::chrono::duration<double>(Clock::now() - freed).count();
+  streamer.stop();
+  std::uint64_t total = 0;
+  ASSERT_TRUE(wait_until(
+      [&] {
+        total = session_samples(*daemon);
+        return total == bridge.sent_count();
+      },
+      5s));
+  const auto stopped = daemon->post("/stop");
+  ASSERT_EQ(stopped.status, 200);
+  EXPECT_NE(daemon->log_text().find("again"), std::string::npos) << daemon->log_text();
+  const auto on_disk = parse_samples_csv(read_text(samples_file));
+  std::cout << "[ figures  ] ENOSPC: filler " << filler_bytes << " B; reported after "
+            << seconds_to_report << " s; samples.csv " << file_size_while_full << " B while full; "
+            << samples_later - samples_when_full
+            << " samples collected in memory meanwhile; recovered " << seconds_to_recover
+            << " s after space returned; " << on_disk.size() << " of " << total
+            << " samples on disk after stop\n";
+  EXPECT_EQ(on_disk, bridge.sent()) << "samples.csv has a hole or extra lines";
+  const json saved = json::parse(read_text(state / "sessions" / id / "session.json"));
+  EXPECT_EQ(saved["samples"], total);
+  EXPECT_TRUE(daemon->running());
+}
+
+TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable) {
+  const std::string no_namespace = enter_private_mount_namespace();
+  ASSERT_EQ(no_namespace, "") << "this test needs CAP_SYS_ADMIN to mount a tmpfs";
+  TempDir dir("magcal-erofs");
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  TinyTmpfs tmpfs(state, "4m");
+  ASSERT_EQ(tmpfs.error(), "");
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state);
+  ASSERT_EQ(daemon->status()["storage"]["ok"], true);
+
+  // Read-only under the running daemon (it holds no file open for writing while idle).
+  ASSERT_EQ(tmpfs.remount(/*read_only=*/true), "");
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  Bridge bridge(71);
+  bridge.send(pty, 300);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 300; }, 5s));
+  json storage;
+  ASSERT_TRUE(wait_until(
+      [&] {
+        storage = daemon->status()["storage"];
+        return storage["ok"] == false;
+      },
+      5s))
+      << storage.dump();
+  EXPECT_NE(storage["error"].get<std::string>().find("Read-only file system"), std::string::npos)
+      << storage.dump();
+  EXPECT_NE(daemon->log_text().find("collection goes on in memory"), std::string::npos);
+  EXPECT_EQ(daemon->post("/fit").status, 200);  // fits what is in memory
+  bridge.send(pty, 200);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
+  EXPECT_FALSE(fs::exists(state / "sessions" / id));
+
+  // Writable again: the session's files appear with every sample collected meanwhile.
+  ASSERT_EQ(tmpfs.remount(/*read_only=*/false), "");
+  const auto writable = Clock::now();
+  ASSERT_TRUE(wait_until(
+      [&] {
+        storage = daemon->status()["storage"];
+        return storage["ok"] == true;
+      },
+      5s))
+      << storage.dump();
+  const double seconds_to_recover = std::chrono::duration<double>(Clock::now() - writable).count();
+  bridge.send(pty, 100);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 5s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const auto on_disk = parse_samples_csv(read_text(state / "sessions" / id / "samples.csv"));
+  std::cout << "[ figures  ] EROFS: reported, recovered " << seconds_to_recover
+            << " s after the remount rw; " << on_disk.size()
+            << " of 600 samples on disk after stop; result.json of the fit made while "
+               "read-only "
+            << (fs::exists(state / "sessions" / id / "result.json") ? "written later"
+                                                                    : "never written")
+            << "\n";
+  EXPECT_EQ(on_disk, bridge.sent());
+  EXPECT_TRUE(daemon->running());
+}
+
+}  // namespace
+}  // namespace magcal::faults
