@@ -447,6 +447,13 @@ bool ConnectionServer::ready_for_worker(Connection& conn) {
   return false;
 }
 
+void ConnectionServer::hand_to_worker(std::unique_ptr<Connection> conn) {
+  if (conn->raised_lowat) set_receive_low_water(conn->stream.fd(), 1);
+  conn->raised_lowat = false;
+  conn->partial = false;
+  dispatch(std::move(conn));
+}
+
 void ConnectionServer::accept_ready(std::vector<std::unique_ptr<Connection>>& idle) {
   for (;;) {
     const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
@@ -482,12 +489,22 @@ void ConnectionServer::run() {
   }
   std::vector<std::unique_ptr<Connection>> idle;
   std::vector<pollfd> fds;
+  std::vector<std::unique_ptr<Connection>> returned;
   while (!stopping_) {
     {
       std::lock_guard lock(mutex_);
-      for (auto& c : parked_) idle.push_back(std::move(c));
-      parked_.clear();
+      returned.swap(parked_);
     }
+    for (auto& c : returned) {
+      // Bytes of the next request already read into user space raise no POLLIN: look now, so a
+      // partial one gets its deadline (and a complete one goes straight back to a worker).
+      if (c->stream.has_buffered() && ready_for_worker(*c)) {
+        hand_to_worker(std::move(c));
+      } else {
+        idle.push_back(std::move(c));
+      }
+    }
+    returned.clear();
     fds.clear();
     const bool accepting = Clock::now() >= accept_paused_until_;
     fds.push_back({accepting ? listen_fd_ : -1, POLLIN, 0});  // poll() skips a negative fd
@@ -508,12 +525,9 @@ void ConnectionServer::run() {
     still_idle.reserve(idle.size());
     for (std::size_t i = 0; i < idle.size(); ++i) {
       Connection& conn = *idle[i];
-      const bool probe = (r > 0 && fds[i + 2].revents != 0) || conn.stream.has_buffered();
+      const bool probe = r > 0 && fds[i + 2].revents != 0;
       if (probe && ready_for_worker(conn)) {
-        if (conn.raised_lowat) set_receive_low_water(conn.stream.fd(), 1);
-        conn.raised_lowat = false;
-        conn.partial = false;
-        dispatch(std::move(idle[i]));
+        hand_to_worker(std::move(idle[i]));
       } else if (conn.partial && now >= conn.request_deadline) {
         // A slowloris: answered here, without ever holding a worker.
         ++counters_.header_timeout;

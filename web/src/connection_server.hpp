@@ -169,6 +169,7 @@ class ConnectionServer : public httplib::Server {
   // Poll thread: true when the connection is ready for a worker (headers complete, too big, EOF
   // or error); otherwise it stays parked, woken again when more bytes than now have arrived.
   bool ready_for_worker(Connection& conn);
+  void hand_to_worker(std::unique_ptr<Connection> conn);  // resets the parking state, dispatches
   void wake();
 
   ConnectionLimits limits_;
