@@ -3,6 +3,7 @@
 // simulator, timers, signals); the HTTP server runs its own accept loop and worker pool.
 #include <signal.h>
 
+#include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <exception>
@@ -195,14 +196,20 @@ int run(const Options& options) {
   log::notice("listening on http://" +
               (ipv6 ? "[" + options.listen_host + "]" : options.listen_host) + ":" +
               std::to_string(port));
+  std::atomic<bool> stop_requested{false};
+  std::atomic<bool> http_failed{false};
   std::thread http_thread([&] {
     try {
       server->serve();
     } catch (const std::exception& error) {
       log::error(std::string("HTTP server failed: ") + error.what());
     }
-    // If serving ended on its own (not by stop()), the daemon is useless: shut down.
-    asio::post(io, [&io] { io.stop(); });
+    // Serving ended on its own (not by stop()): without HTTP the daemon is useless, so it exits
+    // with a failure and systemd's Restart=on-failure brings it back.
+    if (!stop_requested) {
+      http_failed = true;
+      asio::post(io, [&io] { io.stop(); });
+    }
   });
 
   Housekeeping housekeeping(io, store, device);
@@ -213,6 +220,7 @@ int run(const Options& options) {
     if (error) return;
     log::notice(std::string("received ") + (signal_number == SIGTERM ? "SIGTERM" : "SIGINT") +
                 "; stopping");
+    stop_requested = true;
     sd_notify("STOPPING=1");
     device.stop();  // stop reading first, so what is flushed is final
     if (sim) sim->stop();
@@ -228,10 +236,14 @@ int run(const Options& options) {
   } catch (const std::exception& error) {
     log::error(std::string("event loop failed: ") + error.what());
     exit_code = kExitFailure;
+    stop_requested = true;
     server->stop();
   }
+  stop_requested = true;
+  server->stop();  // no-op after the signal path; otherwise ends serving before the join
   http_thread.join();
   store.flush();
+  if (http_failed) exit_code = kExitFailure;
   log::info("stopped");
   return exit_code;
 }
