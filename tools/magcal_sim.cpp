@@ -65,7 +65,11 @@ void print_usage(std::FILE* out) {
       "  --linger SECONDS                  --pty: after the last frame, wait up to this long for\n"
       "                                    the reader to take every byte (default 10)\n"
       "  --samples-out FILE                for each frame, 'x y z 1' (intact) or 'x y z 0'\n"
-      "  --help, --version\n",
+      "  --help, --version\n"
+      "\n"
+      "A reader that stops reading makes magcal-sim wait (backpressure, no busy loop); a tty that\n"
+      "hangs up (EIO) is retried every 200 ms; a closed stdout pipe ends it quietly.\n"
+      "SIGINT/SIGTERM end it cleanly (exit 0); --samples-out then lists the frames written.\n",
       out);
 }
 
