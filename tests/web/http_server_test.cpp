@@ -321,9 +321,11 @@ TEST_F(HttpServerTest, AccessLogIsOneLinePerRequestWhateverThePath) {
   http(server.port(), "GET", "/x%0A%3C0%3Eforged%20emergency");
   service.throw_from_now("boom\n<0>forged too");
   http(server.port(), "GET", "/status");
+  server.stop();  // a request is logged just after its reply: join the workers first
   const std::string log = ::testing::internal::GetCapturedStderr();
   EXPECT_NE(log.find("<7>magcal-web: 127.0.0.1 GET /status 200\n"), std::string::npos) << log;
-  EXPECT_NE(log.find("404"), std::string::npos) << log;
+  EXPECT_NE(log.find(" 404\n"), std::string::npos) << log;
+  EXPECT_NE(log.find("<7>magcal-web: 127.0.0.1 GET /status 500\n"), std::string::npos) << log;
   std::istringstream lines(log);
   std::string line;
   while (std::getline(lines, line)) {
