@@ -125,7 +125,9 @@ Reply DaemonService::fit(const json& body) {
     return error_reply(409, "NO_SESSION", "there is no session to fit; POST /start first");
   const fit::FitOutcome outcome = fit::fit_calibration(snapshot->samples, options);
   if (!outcome.ok()) return json_reply(422, report::refusal_to_json(*outcome.refusal));
-  json result = report::result_to_json(*outcome.result);
+  report::ResultContext context;
+  context.units = report::Units::counts;  // as the fit options above: raw register counts
+  json result = report::result_to_json(*outcome.result, context);
   store_.store_result(snapshot->session_id, result, fit::to_string(outcome.result->verdict));
   return json_reply(200, std::move(result));
 }
@@ -178,7 +180,9 @@ json DaemonService::status() {
         {"bytes_discarded", c.bytes_discarded},
         {"sequence_gaps", c.sequence_gaps},
         {"overflow", c.overflow},
-        {"bad_lines", c.bad_lines}}},
+        {"bad_lines", c.bad_lines},
+        {"sequence_restarts", c.sequence_restarts},
+        {"lines_ignored", c.lines_ignored}}},
       {"storage", store_.storage_json()},
       {"latest_result", store_.latest_result_summary()},
       {"auth_required", auth_required_},

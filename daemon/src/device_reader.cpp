@@ -28,6 +28,8 @@ protocol::DecoderCounters operator+(const protocol::DecoderCounters& a,
   sum.sequence_gaps = a.sequence_gaps + b.sequence_gaps;
   sum.overflow = a.overflow + b.overflow;
   sum.bad_lines = a.bad_lines + b.bad_lines;
+  sum.sequence_restarts = a.sequence_restarts + b.sequence_restarts;
+  sum.lines_ignored = a.lines_ignored + b.lines_ignored;
   return sum;
 }
 
