@@ -15,9 +15,10 @@ TEST(SilentDevice, IsStaleButConnectedAndRecoversWhenFramesReturn) {
   auto daemon = daemon_on(pty.slave_path(), {"--stale-after", "0.5"});
   ASSERT_EQ(daemon->post("/start").status, 201);
   Bridge bridge(21);
+  // The last frame reaches the daemon after this moment, so it cannot be stale before +0.5 s.
+  const auto silent_since = Clock::now();
   bridge.send(pty, 50);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 50; }, 5s));
-  const auto silent_since = Clock::now();
   ASSERT_EQ(daemon->status()["device"]["stale"], false);
 
   json status;
@@ -61,11 +62,12 @@ TEST(SilentDevice, IsStaleButConnectedAndRecoversWhenFramesReturn) {
 
 TEST(FloodingDevice, CountersClimbMemoryStaysBoundedAndStatusAnswers) {
   // RSS the flood may add: the decoder keeps at most a frame's worth of bytes; what a leak per
-  // read (4 KiB buffers, ~10^4 reads a second) would add is hundreds of MB in 5 s.
-  constexpr std::size_t kRssGrowthLimitKb = 4096;
+  // read (4 KiB buffers, ~10^4 reads a second) would add is hundreds of MB in 5 s. Under ASan
+  // its allocator's bookkeeping adds ~6 MB; the exit's leak check covers that build.
+  constexpr std::size_t kRssGrowthLimitKb = kUnderAsan ? 16384 : 4096;
   constexpr auto kFloodTime = 5s;
   PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path());
+  auto daemon = daemon_on(pty.slave_path(), {}, {}, rss_measuring_env());
   ASSERT_EQ(daemon->post("/start").status, 201);
   Bridge bridge(31);
   bridge.send(pty, 100);
@@ -144,7 +146,7 @@ TEST(FloodingDevice, CountersClimbMemoryStaysBoundedAndStatusAnswers) {
   bridge.send(pty, 50);
   EXPECT_TRUE(wait_until([&] { return session_samples(*daemon) == samples_after_flood + 50; }, 5s))
       << daemon->status().dump();
-  EXPECT_TRUE(daemon->running());
+  expect_clean_exit(*daemon);
 }
 
 }  // namespace

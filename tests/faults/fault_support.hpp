@@ -5,13 +5,16 @@
 #pragma once
 
 #include <poll.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <cerrno>
 #include <charconv>
 #include <chrono>
+#include <csignal>
 #include <cstdint>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -158,14 +161,46 @@ inline bool connected(const DaemonProcess& daemon) {
   return status.is_object() && status["device"]["connected"] == true;
 }
 
+// Environment for a daemon whose RSS a test measures. Under AddressSanitizer freed memory sits
+// in a quarantine (256 MB by default) instead of being reused, so RSS would climb with every
+// allocation; without the quarantine it shows what the daemon itself holds (the other checks
+// stay on). Without ASan the variable is ignored.
+inline std::vector<std::string> rss_measuring_env() {
+  const char* inherited = std::getenv("ASAN_OPTIONS");
+  std::string options = inherited != nullptr ? inherited : "";
+  if (!options.empty()) options += ":";
+  return {"ASAN_OPTIONS=" + options + "quarantine_size_mb=0"};
+}
+
+// The daemon under test is built like the test (CI's asan stage builds everything with
+// -fsanitize=address). ASan's allocator keeps metadata and stack traces of its own that RSS
+// includes, so memory bounds are looser there; its LeakSanitizer checks the daemon's exit.
+#if defined(__SANITIZE_ADDRESS__)
+inline constexpr bool kUnderAsan = true;
+#else
+inline constexpr bool kUnderAsan = false;
+#endif
+
+// SIGTERMs the daemon and expects a clean exit 0 within 5 s (under ASan this includes the
+// LeakSanitizer check at exit: a leak makes the exit status non-zero).
+inline void expect_clean_exit(DaemonProcess& daemon) {
+  daemon.send_signal(SIGTERM);
+  const auto status = daemon.wait_exit(5s);
+  ASSERT_TRUE(status) << "still running 5 s after SIGTERM";
+  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) == 0) << "exit status " << *status << "\n"
+                                                               << daemon.log_text().substr(0, 8000);
+}
+
 // A daemon on `device` (binary format), healthy and with the device open.
 inline std::unique_ptr<DaemonProcess> daemon_on(const std::string& device,
                                                 const std::vector<std::string>& extra = {},
-                                                const fs::path& state_dir = {}) {
+                                                const fs::path& state_dir = {},
+                                                const std::vector<std::string>& env = {}) {
   DaemonConfig config;
   config.args = {"--device", device, "--format", "binary"};
   config.args.insert(config.args.end(), extra.begin(), extra.end());
   config.state_dir = state_dir;
+  config.env = env;
   auto daemon = std::make_unique<DaemonProcess>(config);
   daemon->start();
   EXPECT_TRUE(daemon->wait_healthy()) << daemon->log_text();

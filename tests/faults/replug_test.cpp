@@ -12,8 +12,9 @@ constexpr int kFramesPerCycle = 10;
 constexpr int kWarmUpCycles = 3;  // first allocations of the reconnect path happen here
 // Memory allowed to grow over the 100 cycles. What grows by design is the session's samples
 // (24 bytes each, 1000 of them here: 24 kB); a leak of one pty fd, buffer or decoder per cycle
-// would be 100 of them.
-constexpr std::size_t kRssGrowthLimitKb = 2048;
+// would be 100 of them. Under ASan its allocator's own bookkeeping grows too (measured +13 MB
+// over the cycles even without its quarantine); the exit's leak check covers that build.
+constexpr std::size_t kRssGrowthLimitKb = kUnderAsan ? 32768 : 2048;
 
 // Replaces `link` by a symlink to `target` atomically (rename over it), as udev does.
 void repoint(const fs::path& link, const std::string& target) {
@@ -28,7 +29,7 @@ TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
   const fs::path link = dir.path() / "bridge";
   auto pty = std::make_unique<PtyPair>();
   repoint(link, pty->slave_path());
-  auto daemon = daemon_on(link.string(), {"--reconnect-max", "0.2"});
+  auto daemon = daemon_on(link.string(), {"--reconnect-max", "0.2"}, {}, rss_measuring_env());
   const auto started = daemon->post("/start");
   ASSERT_EQ(started.status, 201) << started.body;
   const std::string id = started.json()["id"];
@@ -93,6 +94,7 @@ TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
   EXPECT_EQ(status["counters"]["bad_crc"], 0);
   const auto kept = parse_samples_csv(daemon->get("/samples").body);
   EXPECT_EQ(kept, bridge.sent());
+  expect_clean_exit(*daemon);
 }
 
 }  // namespace
