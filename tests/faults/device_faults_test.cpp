@@ -45,7 +45,9 @@ TEST(SilentDevice, IsStaleButConnectedAndRecoversWhenFramesReturn) {
       wait_until([&] { return daemon->log_text().find("is stale") != std::string::npos; }, 2s))
       << daemon->log_text();
 
-  bridge.send(pty, 30);
+  // The device sends again, at 50 Hz, until the log has seen it (the tick must land in a
+  // non-stale moment; a burst shorter than --stale-after could fall between two ticks).
+  Streamer streamer(bridge, pty.master_fd(), 50);
   ASSERT_TRUE(wait_until(
       [&] {
         status = daemon->status();
@@ -53,11 +55,13 @@ TEST(SilentDevice, IsStaleButConnectedAndRecoversWhenFramesReturn) {
       },
       2s))
       << status.dump();
-  EXPECT_TRUE(wait_until([&] { return session_samples(*daemon) == 80; }, 2s));
-  EXPECT_EQ(daemon->status()["counters"]["sequence_gaps"], 0);
   EXPECT_TRUE(
-      wait_until([&] { return daemon->log_text().find("sends again") != std::string::npos; }, 2s))
+      wait_until([&] { return daemon->log_text().find("sends again") != std::string::npos; }, 3s))
       << daemon->log_text();
+  streamer.stop();
+  EXPECT_TRUE(wait_until([&] { return session_samples(*daemon) == 50 + streamer.written(); }, 2s))
+      << daemon->status().dump();
+  EXPECT_EQ(daemon->status()["counters"]["sequence_gaps"], 0);
 }
 
 TEST(FloodingDevice, CountersClimbMemoryStaysBoundedAndStatusAnswers) {
