@@ -621,7 +621,13 @@ void SessionStore::load() {
     if (!newest && !s.collecting) continue;  // older stopped sessions: metadata is enough
     const fs::path samples_file = s.directory / "samples.csv";
     storage::LoadedSamples loaded = storage::read_samples_csv(samples_file);
-    if (loaded.error && fs::exists(samples_file)) log::warning("state dir: " + *loaded.error);
+    if (loaded.error && fs::exists(samples_file)) {
+      // Unreadable (e.g. not a regular file): set it aside like any damaged file.
+      const auto moved = storage::set_aside(samples_file);
+      log::warning("state dir: " + *loaded.error + "; set aside as " +
+                   (moved ? moved->string() : std::string("(rename failed)")));
+      set_aside_.push_back(moved ? moved->string() : samples_file.string());
+    }
     if (loaded.torn_lines > 0) {
       torn_lines_dropped_ += loaded.torn_lines;
       log::notice("state dir: " + samples_file.string() +

@@ -200,11 +200,15 @@ LoadedSamples read_samples_csv(const fs::path& path) {
 }
 
 std::optional<std::string> read_small_file(const fs::path& path) {
+  // An ifstream opens a directory without complaint on Linux and the copy then fails with
+  // EISDIR into the ostringstream's state, not the ifstream's: check both.
+  std::error_code error;
+  if (!fs::is_regular_file(path, error)) return std::nullopt;
   std::ifstream in(path, std::ios::binary);
   if (!in) return std::nullopt;
   std::ostringstream text;
-  text << in.rdbuf();
-  if (in.bad()) return std::nullopt;
+  if (in.peek() != std::ifstream::traits_type::eof()) text << in.rdbuf();
+  if (in.bad() || !text) return std::nullopt;
   return text.str();
 }
 

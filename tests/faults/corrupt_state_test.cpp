@@ -143,6 +143,16 @@ const DamageCase kCases[] = {
        return std::string();
      },
      kNewestSamples, true},
+    {"SamplesFileIsADirectory",
+     [](const fs::path& state, const Ids& ids) {
+       // Not a regular file at all (an ifstream opens a directory without complaint): set aside
+       // and reported, the session comes back empty.
+       const std::string file = newest_dir(ids) + "/samples.csv";
+       fs::remove(state / file);
+       fs::create_directory(state / file);
+       return file;
+     },
+     0, true},
     {"StrayFileNamedLikeASession",
      [](const fs::path& state, const Ids&) {
        write_text(state / "sessions" / "20261212-000000-999", "not a session directory\n");
