@@ -11,7 +11,6 @@ gtest_discover_tests(fit_test DISCOVERY_TIMEOUT 60)
 
 add_executable(fit_accuracy_test fit_accuracy_test.cpp)
 target_link_libraries(fit_accuracy_test PRIVATE magcal_fit GTest::gtest_main magcal_warnings)
-# ~40 fits at N = 1e5 and ~700 smaller ones: seconds optimised, far too long in the Debug ASan
-# build; fit_test runs the same code paths there.
-gtest_discover_tests(fit_accuracy_test DISCOVERY_TIMEOUT 60
-                     PROPERTIES TIMEOUT 600 LABELS "slow;no_sanitizer")
+# ~40 fits at N = 1e5 and ~700 smaller ones: seconds when optimised (CI's sanitizer build is
+# optimised too, -O2 with ASan/UBSan).
+gtest_discover_tests(fit_accuracy_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 LABELS slow)
