@@ -304,6 +304,7 @@ void SessionStore::add_samples(const std::vector<protocol::Sample>& samples,
 
 void SessionStore::tick(Clock::time_point now) {
   std::lock_guard lock(mutex_);
+  if (!unsaved_results_.empty()) retry_unsaved_results_locked();
   Session* s = current_locked();
   if (s == nullptr || !s->collecting) return;
   if (s->duration_s &&
@@ -385,6 +386,48 @@ std::optional<FitSnapshot> SessionStore::snapshot() {
   return FitSnapshot{s->id, s->samples};
 }
 
+bool SessionStore::write_result_files_locked(Session& s, const json& session_file) {
+  if (auto error = storage::make_directory(s.directory)) {
+    storage_failed_locked(*error);
+    return false;
+  }
+  if (auto error =
+          storage::write_file_atomic(s.directory / "result.json", session_file.dump(2) + "\n")) {
+    storage_failed_locked(*error);
+    return false;
+  }
+  // latest_result.json names the newest fit only: an older retried result must not replace it.
+  if (latest_ && latest_->session_id == s.id &&
+      latest_->result_seq == session_file.value("result_seq", std::uint64_t{0})) {
+    json latest = session_file;
+    latest["session_id"] = s.id;
+    if (auto error =
+            storage::write_file_atomic(state_dir_ / "latest_result.json", latest.dump(2) + "\n")) {
+      storage_failed_locked(*error);
+      return false;
+    }
+  }
+  return true;
+}
+
+void SessionStore::retry_unsaved_results_locked() {
+  // A fit made while the disk was failing is written once it takes writes again, so a restart
+  // after the disk recovered does not lose it.
+  for (auto it = unsaved_results_.begin(); it != unsaved_results_.end();) {
+    Session* s = find_locked(it->first);
+    if (s == nullptr) {
+      it = unsaved_results_.erase(it);
+      continue;
+    }
+    if (!write_result_files_locked(*s, it->second)) return;  // still failing: next tick
+    persist_session_locked(*s);                              // has_result
+    log::notice("storage: saved the result of session " + s->id + " written late");
+    it = unsaved_results_.erase(it);
+  }
+  const Session* current = current_locked();
+  if (current == nullptr || !current->collecting) storage_succeeded_locked();
+}
+
 std::uint64_t SessionStore::store_result(const std::string& session_id, const json& result,
                                          const std::string& verdict) {
   std::lock_guard lock(mutex_);
@@ -397,25 +440,8 @@ std::uint64_t SessionStore::store_result(const std::string& session_id, const js
   latest_ = LatestResult{s->id, s->fitted_at, verdict, seq, result};
   const json session_file = {
       {"result_seq", seq}, {"fitted_at", s->fitted_at}, {"verdict", verdict}, {"result", result}};
-  bool ok = true;
-  if (auto error = storage::make_directory(s->directory)) {
-    storage_failed_locked(*error);
-    ok = false;
-  }
-  if (ok) {
-    if (auto error =
-            storage::write_file_atomic(s->directory / "result.json", session_file.dump(2) + "\n")) {
-      storage_failed_locked(*error);
-      ok = false;
-    }
-  }
-  if (ok) {
-    json latest = session_file;
-    latest["session_id"] = s->id;
-    if (auto error =
-            storage::write_file_atomic(state_dir_ / "latest_result.json", latest.dump(2) + "\n"))
-      storage_failed_locked(*error);
-  }
+  unsaved_results_.erase(s->id);
+  if (!write_result_files_locked(*s, session_file)) unsaved_results_[s->id] = session_file;
   persist_session_locked(*s);  // has_result
   return seq;
 }

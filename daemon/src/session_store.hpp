@@ -15,6 +15,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -108,6 +109,9 @@ class SessionStore {
   void storage_failed_locked(const std::string& message);
   void storage_succeeded_locked();
   void load_session_locked(const std::filesystem::path& directory);
+  // Writes result.json (and latest_result.json if it is the newest fit); false on a failure.
+  bool write_result_files_locked(Session& session, const nlohmann::json& session_file);
+  void retry_unsaved_results_locked();
 
   const std::filesystem::path state_dir_;
   std::mutex mutex_;
@@ -123,6 +127,8 @@ class SessionStore {
     nlohmann::json result;
   };
   std::optional<LatestResult> latest_;
+  // Results whose files could not be written yet (session id -> result.json content).
+  std::map<std::string, nlohmann::json> unsaved_results_;
   // storage health
   bool storage_ok_ = true;
   std::optional<std::string> storage_error_;

@@ -204,15 +204,30 @@ TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 5s));
   ASSERT_EQ(daemon->post("/stop").status, 200);
   const auto on_disk = parse_samples_csv(read_text(state / "sessions" / id / "samples.csv"));
+  // The fit made while read-only is written once the disk takes writes again.
+  const fs::path result_file = state / "sessions" / id / "result.json";
+  const fs::path latest_file = state / "latest_result.json";
+  const bool result_written =
+      wait_until([&] { return fs::exists(result_file) && fs::exists(latest_file); }, 5s);
   std::cout << "[ figures  ] EROFS: reported, recovered " << seconds_to_recover
             << " s after the remount rw; " << on_disk.size()
             << " of 600 samples on disk after stop; result.json of the fit made while "
                "read-only "
-            << (fs::exists(state / "sessions" / id / "result.json") ? "written later"
-                                                                    : "never written")
-            << "\n";
+            << (result_written ? "written later" : "never written") << "\n";
   EXPECT_EQ(on_disk, bridge.sent());
+  ASSERT_TRUE(result_written) << daemon->log_text();
+  const json served = daemon->get("/result").json();
+  EXPECT_EQ(json::parse(read_text(result_file))["result"], served);
+  EXPECT_EQ(json::parse(read_text(latest_file))["result"], served);
+  EXPECT_EQ(json::parse(read_text(state / "sessions" / id / "session.json"))["has_result"], true);
   EXPECT_TRUE(daemon->running());
+
+  // And it survives a restart.
+  daemon->send_signal(SIGTERM);
+  ASSERT_TRUE(daemon->wait_exit(5s).has_value());
+  daemon->start();
+  ASSERT_TRUE(daemon->wait_healthy());
+  EXPECT_EQ(daemon->get("/result").json(), served);
 }
 
 }  // namespace
