@@ -10,8 +10,13 @@ seconds=${MAGCAL_DEMO_SECONDS:-20}
 port=${MAGCAL_DEMO_PORT:-8750}
 scripts/install-deps.sh
 echo "== building (first time: a few minutes)" >&2
-cmake -S . -B build/demo -DCMAKE_BUILD_TYPE=Release -DMAGCAL_BUILD_TESTS=OFF -DMAGCAL_BUILD_BENCH=OFF >/dev/null
-cmake --build build/demo -j "$(nproc)" --target magcald magcal >/dev/null
+mkdir -p build
+if ! { cmake -S . -B build/demo -DCMAKE_BUILD_TYPE=Release -DMAGCAL_BUILD_TESTS=OFF -DMAGCAL_BUILD_BENCH=OFF &&
+  cmake --build build/demo -j "$(nproc)" --target magcald magcal; } >build/demo.log 2>&1; then
+  tail -n 40 build/demo.log >&2
+  echo "build failed; the whole log is build/demo.log" >&2
+  exit 1
+fi
 
 state=$(mktemp -d)
 build/demo/daemon/magcald --device sim:rate=160 --listen "127.0.0.1:$port" --state-dir "$state" \
@@ -24,13 +29,21 @@ curl -sf "$api/health" >/dev/null || { cat "$state/magcald.log" >&2; exit 1; }
 
 echo "== magcald is up on $api (simulated HMC5883L at 160 Hz); starting a session" >&2
 curl -sf -X POST "$api/start" -d '{"label": "demo"}' >/dev/null
+progress='import json, sys
+s = json.load(sys.stdin)["session"]
+print("  %6d samples  %6.1f Hz  coverage %5.1f %%" % (s["samples"], s["rate_hz"], 100 * s["coverage"]["fraction"]))'
 for ((i = 1; i <= seconds; i++)); do
   sleep 1
-  curl -sf "$api/status" | python3 -c 'import json,sys; s=json.load(sys.stdin)["session"]; print(f"  {s[\"samples\"]:6d} samples  {s[\"rate_hz\"]:6.1f} Hz  coverage {100*s[\"coverage\"][\"fraction\"]:5.1f} %")' >&2
+  curl -sf "$api/status" | python3 -c "$progress" >&2
 done
 curl -sf -X POST "$api/stop" >/dev/null
 echo "== stopped; fitting" >&2
-curl -s -X POST "$api/fit" -o "$state/fit.json" -w '%{http_code}\n' >"$state/code"
+code=$(curl -s -X POST "$api/fit" -o "$state/fit.json" -w '%{http_code}')
+if [[ $code != 200 ]]; then
+  echo "== the fit was refused (HTTP $code):" >&2
+  cat "$state/fit.json" >&2
+  exit 1
+fi
 curl -sf "$api/result" | python3 -m json.tool
 python3 - "$state/fit.json" <<'PY' >&2
 import json, sys
