@@ -30,6 +30,11 @@ target_compile_options(magcal_warnings INTERFACE
 if(MAGCAL_WERROR)
   target_compile_options(magcal_warnings INTERFACE -Werror)
 endif()
+if(MAGCAL_SANITIZE AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  # GCC 12's -Wmaybe-uninitialized misfires inside libstdc++ (std::regex, std::function) once
+  # ASan instruments the code; the optimised build without sanitizers keeps the warning.
+  target_compile_options(magcal_warnings INTERFACE -Wno-maybe-uninitialized)
+endif()
 
 if(MAGCAL_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
