@@ -42,8 +42,9 @@ fi
 
 if has fuzz; then
   echo "== fuzz: each target for ${MAGCAL_FUZZ_SECONDS:-45} s"
-  CC=clang CXX=clang++ build build/fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_FUZZ=ON \
-    -DMAGCAL_BUILD_TESTS=OFF -DMAGCAL_BUILD_BENCH=OFF
+  CC=clang CXX=clang++ cmake -S . -B build/fuzz -DMAGCAL_WERROR=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+    -DMAGCAL_FUZZ=ON -DMAGCAL_BUILD_TESTS=OFF -DMAGCAL_BUILD_BENCH=OFF >/dev/null
+  cmake --build build/fuzz -j "$jobs" --target fuzz_binary fuzz_ascii fuzz_motioncal fuzz_automatic
   for target in build/fuzz/fuzz/fuzz_*; do
     [[ -x $target ]] || continue
     name=$(basename "$target")

@@ -366,7 +366,7 @@ void HttpServer::Impl::configure() {
     }
     return HandlerResponse::Handled;
   }));
-  server.set_exception_handler([this](const Request& req, Response& res, std::exception_ptr ep) {
+  server.set_exception_handler([](const Request& req, Response& res, std::exception_ptr ep) {
     std::string what = "unknown exception";
     try {
       std::rethrow_exception(ep);
