@@ -8,6 +8,7 @@ add_library(magcald_core STATIC
   src/sd_notify.cpp
   src/serial_port.cpp
   src/storage.cpp
+  src/utc_time.cpp
   src/session_store.cpp
   src/device_reader.cpp
   src/sim_bridge.cpp

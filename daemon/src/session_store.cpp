@@ -4,12 +4,12 @@
 
 #include <algorithm>
 #include <cmath>
-#include <ctime>
 #include <deque>
 
 #include "log.hpp"
 #include "magcal/fit/fit.hpp"
 #include "storage.hpp"
+#include "utc_time.hpp"
 
 namespace magcal::daemon {
 
@@ -81,15 +81,6 @@ double seconds_between(SystemClock::time_point from, SystemClock::time_point to)
 }
 
 }  // namespace
-
-std::string utc_iso8601(SystemClock::time_point time) {
-  const std::time_t seconds = SystemClock::to_time_t(time);
-  struct tm parts {};
-  gmtime_r(&seconds, &parts);
-  char text[32];
-  std::strftime(text, sizeof text, "%Y-%m-%dT%H:%M:%SZ", &parts);
-  return text;
-}
 
 struct SessionStore::Session {
   std::string id;
@@ -352,12 +343,7 @@ std::optional<json> SessionStore::start(const StartRequest& request) {
   s->number = next_session_number_++;
   s->started_at = SystemClock::now();
   s->started_steady = Clock::now();
-  const std::time_t seconds = SystemClock::to_time_t(s->started_at);
-  struct tm parts {};
-  gmtime_r(&seconds, &parts);
-  char stamp[32];
-  std::strftime(stamp, sizeof stamp, "%Y%m%d-%H%M%S", &parts);
-  s->id = std::string(stamp) + "-" + std::to_string(s->number);
+  s->id = format_utc(s->started_at, "%Y%m%d-%H%M%S") + "-" + std::to_string(s->number);
   s->label = request.label;
   s->max_samples = request.max_samples;
   s->duration_s = request.duration_s;

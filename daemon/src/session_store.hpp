@@ -136,7 +136,4 @@ class SessionStore {
   std::uint64_t torn_lines_dropped_ = 0;
 };
 
-// "2026-12-12T08:30:00Z"
-std::string utc_iso8601(std::chrono::system_clock::time_point time);
-
 }  // namespace magcal::daemon

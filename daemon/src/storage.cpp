@@ -6,12 +6,14 @@
 
 #include <cerrno>
 #include <charconv>
+#include <chrono>
 #include <cmath>
 #include <cstring>
-#include <ctime>
 #include <fstream>
 #include <sstream>
 #include <system_error>
+
+#include "utc_time.hpp"
 
 namespace magcal::daemon::storage {
 
@@ -49,15 +51,6 @@ std::optional<std::string> fsync_directory(const fs::path& directory) {
   return error;
 }
 
-std::string utc_stamp() {
-  const std::time_t now = std::time(nullptr);
-  struct tm parts {};
-  gmtime_r(&now, &parts);
-  char text[32];
-  std::strftime(text, sizeof text, "%Y%m%dT%H%M%SZ", &parts);
-  return text;
-}
-
 }  // namespace
 
 std::optional<std::string> write_file_atomic(const fs::path& path, const std::string& content) {
@@ -93,7 +86,8 @@ std::optional<std::string> make_directory(const fs::path& path) {
 }
 
 std::optional<fs::path> set_aside(const fs::path& path) {
-  const fs::path target = path.string() + ".corrupt-" + utc_stamp();
+  const std::string stamp = format_utc(std::chrono::system_clock::now(), "%Y%m%dT%H%M%SZ");
+  const fs::path target = path.string() + ".corrupt-" + stamp;
   std::error_code error;
   fs::rename(path, target, error);
   if (error) return std::nullopt;

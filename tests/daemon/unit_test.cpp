@@ -11,6 +11,7 @@
 #include "options.hpp"
 #include "session_store.hpp"
 #include "storage.hpp"
+#include "utc_time.hpp"
 
 namespace fs = std::filesystem;
 using namespace magcal::daemon;
@@ -164,6 +165,18 @@ TEST(Storage, AtomicWriteReplacesAndLeavesNoTemp) {
   EXPECT_EQ(read_text(file), "two");
   EXPECT_FALSE(fs::exists(file.string() + ".tmp"));
   EXPECT_TRUE(storage::write_file_atomic(dir.path / "no" / "such" / "dir", "x").has_value());
+}
+
+TEST(UtcTime, FormatsInUtcWhateverTheLocalZone) {
+  // 1781253000 s after the epoch is 2026-06-12 08:30:00 UTC; TZ must not move it.
+  const auto time = std::chrono::system_clock::from_time_t(1781253000);
+  const std::string previous = getenv("TZ") ? getenv("TZ") : "";
+  setenv("TZ", "XYZ-12:45", 1);  // POSIX form (no tzdata needed): local = UTC + 12:45
+  tzset();
+  EXPECT_EQ(utc_iso8601(time), "2026-06-12T08:30:00Z");
+  EXPECT_EQ(format_utc(time, "%Y%m%d-%H%M%S"), "20260612-083000");
+  previous.empty() ? unsetenv("TZ") : setenv("TZ", previous.c_str(), 1);
+  tzset();
 }
 
 TEST(SessionStore, LimitsStopWithTheirReason) {

@@ -1,0 +1,20 @@
+// Wall-clock times as text, always in UTC so that ids, file names and JSON do not depend on
+// the rig's time zone.
+#pragma once
+
+#include <chrono>
+#include <string>
+
+namespace magcal::daemon {
+
+// `time` through strftime(3) with `pattern`, in UTC. The attribute has the compiler check each
+// caller's pattern, as it would a direct strftime call.
+std::string format_utc(std::chrono::system_clock::time_point time, const char* pattern)
+    __attribute__((format(strftime, 2, 0)));
+
+// "2026-12-12T08:30:00Z", for JSON.
+inline std::string utc_iso8601(std::chrono::system_clock::time_point time) {
+  return format_utc(time, "%Y-%m-%dT%H:%M:%SZ");
+}
+
+}  // namespace magcal::daemon
