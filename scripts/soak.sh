@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Soak test of magcald (not in CI): SOAK_SECONDS (default an hour) of the built-in simulator at
-# 160 Hz with the page's traffic — one /events stream held open, /samples every 3 s (the page's
-# SAMPLES_REFRESH_MS), /status every second (a rig script) — in sessions of
+# 160 Hz with the page open in headless Chromium (tests/browser/hold_page.mjs: the real page,
+# its /events stream, /samples every 3 s while collecting, its redraws; it fails if the page
+# errs or stops following) and a rig script polling /status every second, in sessions of
 # SOAK_SESSION_SECONDS, each fitted at its end. Every 10 s the daemon's RSS, open fds and CPU
 # time go into a CSV. At the end: sequence gaps must be 0, every session must have collected at
 # the simulator's rate (within 2 %), every fit must succeed, and the min/max of RSS and fds are
@@ -19,7 +20,10 @@
 #
 #   SOAK_SECONDS=600 SOAK_SESSION_SECONDS=120 scripts/soak.sh
 # Environment: MAGCALD (binary; default: build it in build/soak), SOAK_DIR (work dir, kept;
-# default a fresh mktemp dir), SOAK_RATE_HZ (160), SOAK_PORT (0 = any free port).
+# default a fresh mktemp dir), SOAK_RATE_HZ (160), SOAK_PORT (0 = any free port), SOAK_PAGE
+# (browser: needs /usr/bin/chromium, node and npm, as MAGCAL_WITH_BROWSER=1
+# scripts/install-deps.sh installs them; curl: imitate the page's requests instead; default
+# browser when chromium and node are there). MALLOC_ARENA_MAX=2 as in the unit, unless set.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -45,7 +49,7 @@ cleanup() {
 }
 trap cleanup EXIT
 
-"$MAGCALD" --device "sim:rate=$rate_hz" --state-dir "$work/state" \
+MALLOC_ARENA_MAX=${MALLOC_ARENA_MAX:-2} "$MAGCALD" --device "sim:rate=$rate_hz" --state-dir "$work/state" \
   --listen "127.0.0.1:${SOAK_PORT:-0}" >"$work/magcald.log" 2>&1 &
 daemon=$!
 pids+=("$daemon")
@@ -61,17 +65,49 @@ base=http://127.0.0.1:$port
 echo "soak: magcald pid $daemon on $base, ${seconds} s at ${rate_hz} Hz, sessions of" \
   "${session_seconds} s; work dir $work"
 
-# The page: one /events stream, held open (reopened if it ever ends), and /samples every 3 s.
-(while kill -0 "$daemon" 2>/dev/null; do
-  curl -sN "$base/events" >/dev/null 2>&1 || true
-  sleep 1
-done) &
-pids+=($!)
-(while sleep 3; do
-  curl -fsS "$base/samples" -o /dev/null 2>>"$work/client-errors.log" ||
-    echo "$(date -u +%FT%TZ) /samples failed" >>"$work/client-errors.log"
-done) &
-pids+=($!)
+page_mode=${SOAK_PAGE:-}
+if [[ -z $page_mode ]]; then
+  if [[ -x /usr/bin/chromium ]] && command -v node >/dev/null && command -v npm >/dev/null; then
+    page_mode=browser
+  else
+    page_mode=curl
+    echo "soak: no chromium/node here: imitating the page with curl (SOAK_PAGE=curl)"
+  fi
+fi
+page_pid=
+case $page_mode in
+  browser)
+    # playwright-core from the browser test's lock file, installed once per work dir.
+    npm_dir=$work/npm
+    mkdir -p "$npm_dir"
+    cp tests/browser/package.json tests/browser/package-lock.json tests/browser/hold_page.mjs \
+      "$npm_dir/"
+    [[ -d $npm_dir/node_modules/playwright-core ]] ||
+      (cd "$npm_dir" && npm ci --prefer-offline --no-audit --no-fund --loglevel=error)
+    node "$npm_dir/hold_page.mjs" --url "$base/" --seconds "$((seconds + 5))" \
+      --report "$work/page.json" >"$work/page.log" 2>&1 &
+    page_pid=$!
+    pids+=("$page_pid")
+    ;;
+  curl)
+    # The page's requests: one /events stream held open (reopened if it ends), /samples every 3 s.
+    (while kill -0 "$daemon" 2>/dev/null; do
+      curl -sN "$base/events" >/dev/null 2>&1 || true
+      sleep 1
+    done) &
+    pids+=($!)
+    (while sleep 3; do
+      curl -fsS "$base/samples" -o /dev/null 2>>"$work/client-errors.log" ||
+        echo "$(date -u +%FT%TZ) /samples failed" >>"$work/client-errors.log"
+    done) &
+    pids+=($!)
+    ;;
+  *)
+    echo "soak: SOAK_PAGE must be browser or curl, not '$page_mode'" >&2
+    exit 2
+    ;;
+esac
+echo "soak: page: $page_mode"
 # A rig script: /status every second.
 (while sleep 1; do
   curl -fsS "$base/status" -o /dev/null 2>>"$work/client-errors.log" ||
@@ -175,6 +211,14 @@ if failures:
     sys.exit(1)
 print("soak: PASS")
 EOF
+if [[ -n $page_pid ]]; then
+  # The page holder ends by itself 5 s after the soak's last step and judges what it saw.
+  if ! wait "$page_pid"; then
+    echo "soak: FAIL the page: $(cat "$work/page.log")"
+    exit 1
+  fi
+  echo "soak: page: $(cat "$work/page.log")"
+fi
 if [[ -s $work/client-errors.log ]]; then
   echo "soak: client errors:" && cat "$work/client-errors.log"
   exit 1
