@@ -221,6 +221,26 @@ TEST_F(HttpServerTest, ApiRepliesCarrySafetyHeaders) {
   }
 }
 
+// Browsers offer "gzip, deflate, br"; httplib 0.11.4 would answer with brotli at quality 11,
+// seconds of CPU for one big /samples. Every reply must go out as it is, byte for byte.
+TEST_F(HttpServerTest, NothingIsCompressedWhateverTheClientAccepts) {
+  RunningServer server(service, {});
+  service.set_samples_bytes(256 * 1024);
+  const auto plain = http(server.port(), "GET", "/samples");
+  ASSERT_EQ(plain.status, 200);
+  ASSERT_GE(plain.body.size(), 256U * 1024);
+  for (const std::string accepted : {"gzip, deflate, br", "br", "gzip", "*"}) {
+    for (const std::string path : {"/samples", "/status", "/", "/metrics", "/nope"}) {
+      const auto reply = http(server.port(), "GET", path, {}, {"Accept-Encoding: " + accepted});
+      EXPECT_FALSE(reply.has("Content-Encoding")) << path << " with " << accepted << ":\n"
+                                                  << reply.head;
+      if (path == "/samples") {
+        EXPECT_EQ(reply.body, plain.body) << accepted;
+      }
+    }
+  }
+}
+
 TEST_F(HttpServerTest, ForeignOriginAndHostAreRefused) {
   RunningServer server(service, {});
   const int port = server.port();

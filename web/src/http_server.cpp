@@ -349,7 +349,12 @@ void HttpServer::Impl::configure() {
       req.set_header("Connection", "close");
     }
     req.headers.erase("Range");  // no partial replies; /events must not be sliced
-    if (req.path == "/events") req.headers.erase("Accept-Encoding");  // no buffering compressor
+    // Nothing is compressed. httplib 0.11.4 compresses whenever the request accepts it, with
+    // brotli at quality 11 if the client offers "br" (every browser does): measured 2.9 s of
+    // CPU for a 1.5 MB /samples, so the page refreshing a 10-minute session every 3 s kept a
+    // core busy. A rig's link is fast and its CPU is for the sensor; /events must not be
+    // buffered by a compressor either.
+    req.headers.erase("Accept-Encoding");
   });
   server.set_expect_100_continue_handler([this](const Request& req, Response& res) {
     const BodyCheck check = check_body(req, options.max_body_bytes);
