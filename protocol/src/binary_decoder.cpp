@@ -121,8 +121,8 @@ class BinaryDecoder final : public Decoder {
       return false;
     }
     const Chip chip = chip_byte == MAGCAL_CHIP_QMC5883L ? Chip::qmc5883l : Chip::hmc5883l;
-    // Gain codes: HMC5883L GN 0..7, QMC5883L RNG 0..1 (lsb_per_gauss has the values).
-    if (gain_code >= (chip == Chip::hmc5883l ? 8 : 2)) {
+    const std::optional<double> lsb_per_g = lsb_per_gauss(chip, gain_code);
+    if (!lsb_per_g) {
       ++counters_.bad_header;
       return false;
     }
@@ -150,9 +150,7 @@ class BinaryDecoder final : public Decoder {
       return true;
     }
     Sample sample;
-    // 1 gauss = 100 uT.
-    const double scale =
-        units_ == Units::microtesla ? 100.0 / lsb_per_gauss(chip, gain_code).value_or(1.0) : 1.0;
+    const double scale = units_ == Units::microtesla ? 100.0 / *lsb_per_g : 1.0;  // 1 G = 100 uT
     sample.x = x * scale;
     sample.y = y * scale;
     sample.z = z * scale;

@@ -1,5 +1,4 @@
-// Names of formats, chips and units; the datasheet gain tables; make_decoder().
-#include <array>
+// Names of formats, chips and units; make_decoder(). (The gain tables are in decoder.hpp.)
 
 #include "decoders.hpp"
 #include "magcal/protocol/decoder.hpp"
@@ -60,20 +59,6 @@ std::optional<Chip> parse_chip(const std::string& text) {
 std::optional<Units> parse_units(const std::string& text) {
   if (text == "counts") return Units::counts;
   if (text == "ut" || text == "uT" || text == "microtesla") return Units::microtesla;
-  return std::nullopt;
-}
-
-std::optional<double> lsb_per_gauss(Chip chip, std::uint8_t gain_code) {
-  // HMC5883L datasheet, Configuration Register B, "Gain Settings" table (LSB/Gauss).
-  static constexpr std::array<double, 8> kHmc5883lLsbPerGauss = {1370, 1090, 820, 660,
-                                                                 440,  390,  330, 230};
-  // QMC5883L datasheet, control register 2 RNG: 2 G -> 12000 LSB/G, 8 G -> 3000 LSB/G.
-  static constexpr std::array<double, 2> kQmc5883lLsbPerGauss = {12000, 3000};
-  if (chip == Chip::hmc5883l) {
-    if (gain_code < kHmc5883lLsbPerGauss.size()) return kHmc5883lLsbPerGauss[gain_code];
-    return std::nullopt;
-  }
-  if (gain_code < kQmc5883lLsbPerGauss.size()) return kQmc5883lLsbPerGauss[gain_code];
   return std::nullopt;
 }
 

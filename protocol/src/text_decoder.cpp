@@ -2,11 +2,11 @@
 // `motioncal` ("Raw:ax,ay,az,gx,gy,gz,mx,my,mz"). Both cut the stream into lines the same way.
 //
 // Resync policy: a line ends at CR or LF (so CRLF is a line and an empty line, which is skipped
-// without a count). A line that does
-// not parse is counted in bad_lines and dropped whole; decoding resumes with the next line. A
-// line longer than kMaxLineBytes is counted once and skipped up to the next CR/LF, so memory is
-// bounded. Any byte outside printable ASCII (and tab) makes its line bad: that is how UART noise
-// usually shows, and it keeps a binary stream from being read as text.
+// without a count). A line that does not parse is counted in bad_lines and dropped whole;
+// decoding resumes with the next line. A line longer than kMaxLineBytes is counted once and
+// skipped up to the next CR/LF, so memory is bounded. Any byte outside printable ASCII (and tab)
+// makes its line bad: that is how UART noise usually shows, and it keeps a binary stream from
+// being read as text.
 #include <array>
 #include <cctype>
 #include <charconv>
