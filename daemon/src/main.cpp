@@ -236,8 +236,6 @@ int run(const Options& options) {
   } catch (const std::exception& error) {
     log::error(std::string("event loop failed: ") + error.what());
     exit_code = kExitFailure;
-    stop_requested = true;
-    server->stop();
   }
   stop_requested = true;
   server->stop();  // no-op after the signal path; otherwise ends serving before the join

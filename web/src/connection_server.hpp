@@ -81,10 +81,10 @@ class ConnectionStream final : public httplib::Stream {
   bool read_body(std::size_t length, std::string& out);
   bool has_buffered() const { return read_pos_ < read_len_; }
   std::string_view buffered() const { return {buffer_ + read_pos_, read_len_ - read_pos_}; }
-  // True once the stream has answered (414/431/408) and the connection is to be closed.
   // The reply now being written may take longer than reply_timeout (an event stream).
   void allow_unbounded_reply() { unbounded_reply_ = true; }
   bool write_failed() const { return write_failed_; }  // timed out or reset: abort the socket
+  // True once the stream has answered (414/431/408) and the connection is to be closed.
   bool rejected() const { return rejected_status_ != 0; }
   int rejected_status() const { return rejected_status_; }
   int fd() const { return fd_; }
