@@ -21,10 +21,11 @@ if has format; then
   sources | xargs clang-format --dry-run -Werror
 fi
 
-build() {  # build DIR [cmake args...]
+build() {  # build DIR [cmake args...]; $targets, when set, limits what is built
   local dir=$1; shift
   cmake -S . -B "$dir" -DMAGCAL_WERROR=ON "$@" >/dev/null
-  cmake --build "$dir" -j "$jobs"
+  # shellcheck disable=SC2086  # $targets is a list of names
+  cmake --build "$dir" -j "$jobs" ${targets:+--target $targets}
 }
 
 if has release; then
@@ -42,9 +43,9 @@ fi
 
 if has fuzz; then
   echo "== fuzz: each target for ${MAGCAL_FUZZ_SECONDS:-45} s"
-  CC=clang CXX=clang++ cmake -S . -B build/fuzz -DMAGCAL_WERROR=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-    -DMAGCAL_FUZZ=ON -DMAGCAL_BUILD_TESTS=OFF -DMAGCAL_BUILD_BENCH=OFF >/dev/null
-  cmake --build build/fuzz -j "$jobs" --target fuzz_binary fuzz_ascii fuzz_motioncal fuzz_automatic
+  CC=clang CXX=clang++ targets="fuzz_binary fuzz_ascii fuzz_motioncal fuzz_automatic" \
+    build build/fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_FUZZ=ON -DMAGCAL_BUILD_TESTS=OFF \
+    -DMAGCAL_BUILD_BENCH=OFF
   for target in build/fuzz/fuzz/fuzz_*; do
     [[ -x $target ]] || continue
     name=$(basename "$target")
