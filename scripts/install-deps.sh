@@ -12,6 +12,12 @@ packages=(
 if [[ "${MAGCAL_WITH_BROWSER:-0}" == 1 ]]; then
   packages+=(chromium nodejs)
 fi
+# The arm64 stage: Debian's cross compiler and qemu-user (the :arm64 libraries go into a sysroot
+# under the build dir, scripts/arm64-sysroot.sh, never onto this machine). Not the whole
+# crossbuild-essential-arm64: its dpkg-cross would upgrade the host's perl.
+if [[ "${MAGCAL_WITH_ARM64:-0}" == 1 ]]; then
+  packages+=(g++-aarch64-linux-gnu qemu-user-static)
+fi
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

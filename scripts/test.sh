@@ -4,11 +4,12 @@
 #   release - -Werror build with the strict warning set, every test
 #   asan    - the whole suite again under ASan + UBSan, -fno-sanitize-recover=all
 #   fuzz    - each libFuzzer target for MAGCAL_FUZZ_SECONDS on top of its replayed corpus
+#   arm64   - cross-build for arm64, the `arm64`-labelled tests under qemu-user (scripts/arm64-stage.sh)
 # MAGCAL_STAGES="release asan" picks stages (default: all).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
-stages=${MAGCAL_STAGES:-"format release asan fuzz"}
+stages=${MAGCAL_STAGES:-"format release asan fuzz arm64"}
 jobs=${MAGCAL_JOBS:-$(nproc)}
 export MAGCAL_WITH_BROWSER=1
 scripts/install-deps.sh
@@ -54,5 +55,9 @@ if has fuzz; then
     "$target" -max_total_time="${MAGCAL_FUZZ_SECONDS:-45}" -print_final_stats=1 "$work" "$corpus" 2>&1 | tail -n 12
     rm -rf "$work"
   done
+fi
+if has arm64; then
+  echo "== arm64: cross-build, the arm64 subset under qemu-user"
+  scripts/arm64-stage.sh build/arm64
 fi
 echo "== all stages passed: $stages"

@@ -7,3 +7,5 @@ add_test(NAME browser_page
                  ${CMAKE_CURRENT_BINARY_DIR})
 # A browser cannot run under ASan, and the test takes ~30 s (two daemons, two collections).
 set_tests_properties(browser_page PROPERTIES LABELS "no_sanitizer;slow" TIMEOUT 300)
+# Not in the arm64 subset: the page's refresh timing against an emulated daemon says nothing about
+# arm64, and the page and Chromium are the same on every architecture.

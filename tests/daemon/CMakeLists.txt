@@ -1,5 +1,7 @@
 # magcald end to end: the real binary, real ptys, real HTTP (tests/support's harness), plus unit
 # tests of the config parser and the state-dir files.
+# Also runs under qemu-user in CI's arm64 stage (scripts/arm64-stage.sh selects label arm64).
+set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(daemon_e2e_test e2e_test.cpp)
 target_link_libraries(daemon_e2e_test PRIVATE magcal_test_support magcal_sim magcal_protocol
   GTest::gtest_main magcal_warnings util)

@@ -2,6 +2,9 @@
 # driven over real HTTP (tests/support's harness). Each gtest runs as its own ctest test, so in
 # its own process (the storage tests unshare a private mount namespace).
 set_property(DIRECTORY PROPERTY LABELS faults)  # every test of this directory
+# Not in the arm64 subset: these bound the daemon's RSS (under qemu-user that is the emulator's,
+# translation cache included) and race device events against the daemon's housekeeping ticks,
+# windows that emulation stretches by an unknown factor.
 
 function(magcal_fault_test target)
   add_executable(${target} ${ARGN})

@@ -1,5 +1,7 @@
 # Calibration engine tests. fit_test is the fast set; fit_accuracy_test checks the accuracy
 # targets at N = 1e5 and the honesty of the reported standard deviations over many seeds.
+# Also runs under qemu-user in CI's arm64 stage (scripts/arm64-stage.sh selects label arm64).
+set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(fit_test
   fit_basics_test.cpp
   fit_recovery_test.cpp

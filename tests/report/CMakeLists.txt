@@ -1,4 +1,6 @@
 # report/: the sample-file reader, the result JSON, the exports, and `magcal fit` as a process.
+# Also runs under qemu-user in CI's arm64 stage (scripts/arm64-stage.sh selects label arm64).
+set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(report_test
   sample_file_test.cpp
   result_json_test.cpp

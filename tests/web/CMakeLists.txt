@@ -1,4 +1,6 @@
 # The HTTP layer (web/) over real sockets on a free loopback port.
+# Also runs under qemu-user in CI's arm64 stage (scripts/arm64-stage.sh selects label arm64).
+set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(magcal_web_tests http_server_test.cpp http_abuse_test.cpp)
 target_link_libraries(magcal_web_tests PRIVATE magcal_web GTest::gtest_main Threads::Threads
                                                magcal_warnings)

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# CI's arm64 stage: cross-builds magcal for arm64 (Raspberry Pi OS 64-bit = Debian 12 arm64) and
+# runs the tests labelled `arm64` under qemu-user.
+#   scripts/arm64-stage.sh [BUILD_DIR]        (default build/arm64)
+# The sysroot of :arm64 packages is cached in BUILD_DIR/sysroot (see scripts/arm64-sysroot.sh).
+# Which tests run is decided by their label, set in tests/<area>/CMakeLists.txt; the areas left
+# out say why next to their tests.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+build=$(realpath -m "${1:-build/arm64}")
+jobs=${MAGCAL_JOBS:-$(nproc)}
+
+MAGCAL_WITH_ARM64=1 scripts/install-deps.sh
+scripts/arm64-sysroot.sh "$build/sysroot"
+sysroot=$build/sysroot/root
+
+# No benchmarks (not run under emulation) and no libFuzzer targets; everything else is built, so
+# the stage also shows the whole project compiles for arm64 with -Werror.
+cmake -S . -B "$build" -DCMAKE_TOOLCHAIN_FILE="$PWD/cmake/aarch64-linux-gnu.cmake" \
+  -DMAGCAL_ARM64_SYSROOT="$sysroot" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_WERROR=ON \
+  -DMAGCAL_BUILD_BENCH=OFF -DMAGCAL_FUZZ=OFF >/dev/null
+cmake --build "$build" -j "$jobs"
+
+# Emulation is ~5-20x slower than native: one test at a time per core, generous timeouts.
+scripts/qemu-arm64-run.sh "$sysroot" \
+  ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900 -L arm64
+
+# The fit must give the same figures on arm64: the [accuracy] and [honesty] lines that
+# fit_accuracy_test printed under qemu (kept in ctest's log) against a native run of the same test.
+cmake -S . -B "$build/host" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_WERROR=ON \
+  -DMAGCAL_BUILD_BENCH=OFF >/dev/null
+cmake --build "$build/host" -j "$jobs" --target fit_accuracy_test
+figures() { grep -ohE '\[(accuracy|honesty)\].*' "$@" | sort; }
+figures "$build/Testing/Temporary/LastTest.log" >"$build/fit-figures-arm64.txt"
+"$build/host/tests/fit/fit_accuracy_test" >"$build/fit-figures-amd64.log"
+figures "$build/fit-figures-amd64.log" >"$build/fit-figures-amd64.txt"
+if [[ ! -s $build/fit-figures-arm64.txt ]]; then
+  echo "arm64: fit_accuracy_test printed no figures under qemu" >&2
+  exit 1
+fi
+if ! diff -u "$build/fit-figures-amd64.txt" "$build/fit-figures-arm64.txt"; then
+  echo "arm64: the fit's accuracy figures differ from amd64's (above)" >&2
+  exit 1
+fi
+echo "arm64: $(wc -l <"$build/fit-figures-arm64.txt") accuracy/honesty figures identical to amd64's"
