@@ -70,8 +70,7 @@ TEST(FitSphere, RecoversAnExactSphere) {
   std::normal_distribution<double> normal(0, 1);
   const Eigen::Vector3d center(10, -20, 30);
   for (int i = 0; i < 500; ++i) {
-    points.push_back(center +
-                     5.0 * Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized());
+    points.push_back(center + 5.0 * testing::draw_vector(normal, rng).normalized());
   }
   const auto sphere = fit_sphere(points);
   ASSERT_TRUE(sphere);

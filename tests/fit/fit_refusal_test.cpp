@@ -127,7 +127,7 @@ TEST(NeverNaN, RandomAndDegenerateInputs) {
     const double magnitude = std::pow(10.0, 12 * uniform(rng));  // 1e-12 ... 1e12
     std::vector<Eigen::Vector3d> samples;
     for (std::size_t i = 0; i < count; ++i) {
-      Eigen::Vector3d p(uniform(rng), uniform(rng), uniform(rng));
+      Eigen::Vector3d p = testing::draw_vector(uniform, rng);
       switch (kind) {
         case 0:  // uniform box
           break;
@@ -142,7 +142,7 @@ TEST(NeverNaN, RandomAndDegenerateInputs) {
           p = Eigen::Vector3d(static_cast<double>(i % 3), static_cast<double>(i % 2), 0.5);
           break;
         case 4:  // noisy sphere
-          p = Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized() + 0.3 * p;
+          p = testing::draw_vector(normal, rng).normalized() + 0.3 * p;
           break;
         case 5:  // clustered with a few far points
           p *= i % 10 == 0 ? 1e3 : 1e-3;
@@ -151,8 +151,7 @@ TEST(NeverNaN, RandomAndDegenerateInputs) {
           p = (p * 2).array().round();
           break;
         default:  // huge offset, small sphere
-          p = Eigen::Vector3d(1e6, -1e6, 1e6) +
-              Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized();
+          p = Eigen::Vector3d(1e6, -1e6, 1e6) + testing::draw_vector(normal, rng).normalized();
           break;
       }
       samples.push_back(magnitude * p);

@@ -38,6 +38,18 @@ struct Truth {
   Eigen::Vector3d b = thesis_b();  // hard-iron offset, raw units
 };
 
+// Three draws of `dist` as a vector, z drawn first. C++ leaves the order of function arguments
+// open (GCC evaluates them right to left on x86-64, left to right on arm64), so
+// Vector3d(d(rng), d(rng), d(rng)) gives another vector per architecture for the same seed.
+// z first is the order the x86-64 builds always had, so the figures measured there stand.
+template <class Distribution, class Rng>
+Eigen::Vector3d draw_vector(Distribution& dist, Rng& rng) {
+  const double z = dist(rng);
+  const double y = dist(rng);
+  const double x = dist(rng);
+  return Eigen::Vector3d(x, y, z);
+}
+
 // Raw samples m = K^-1 u + b + noise with u uniform on the sphere (or on a cap of it) and
 // isotropic Gaussian noise of `sigma` raw units per axis. A fixed seed gives fixed samples.
 inline std::vector<Eigen::Vector3d> generate_samples(const Truth& truth, std::size_t count,
@@ -61,7 +73,7 @@ inline std::vector<Eigen::Vector3d> generate_samples(const Truth& truth, std::si
     const double rho = std::sqrt(std::max(0.0, 1 - z * z));
     const Eigen::Vector3d u =
         to_axis * Eigen::Vector3d(rho * std::cos(phi), rho * std::sin(phi), z);
-    const Eigen::Vector3d noise(normal(rng), normal(rng), normal(rng));
+    const Eigen::Vector3d noise = draw_vector(normal, rng);
     samples.push_back(K_inverse * u + truth.b + sigma * noise);
   }
   return samples;
@@ -81,8 +93,7 @@ inline std::vector<std::size_t> add_outliers(std::vector<Eigen::Vector3d>& sampl
   for (double position = step / 2; position < static_cast<double>(samples.size());
        position += step) {
     const auto index = static_cast<std::size_t>(position);
-    const Eigen::Vector3d direction =
-        Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized();
+    const Eigen::Vector3d direction = draw_vector(normal, rng).normalized();
     samples[index] += (0.3 + 1.2 * uniform(rng)) * field_radius * direction;
     indices.push_back(index);
   }
@@ -107,8 +118,7 @@ inline std::vector<Eigen::Vector3d> generate_vane(const Truth& truth, std::size_
     const double angle = 2 * std::numbers::pi * static_cast<double>(i) / static_cast<double>(count);
     const Eigen::Vector3d u =
         to_axis * Eigen::Vector3d(rho * std::cos(angle), rho * std::sin(angle), z);
-    samples.push_back(K_inverse * u + truth.b +
-                      sigma * Eigen::Vector3d(normal(rng), normal(rng), normal(rng)));
+    samples.push_back(K_inverse * u + truth.b + sigma * draw_vector(normal, rng));
   }
   return samples;
 }
