@@ -72,7 +72,7 @@ bool same(const Result& a, const Result& b) {
          c.bad_header == d.bad_header && c.bytes_discarded == d.bytes_discarded &&
          c.sequence_gaps == d.sequence_gaps && c.overflow == d.overflow &&
          c.bad_lines == d.bad_lines && c.sequence_restarts == d.sequence_restarts &&
-         c.lines_ignored == d.lines_ignored;
+         c.lines_ignored == d.lines_ignored && c.heartbeats == d.heartbeats;
 }
 
 void check_result(const Result& r, std::size_t size, std::uint64_t line_ends, Units units) {
@@ -94,7 +94,7 @@ void check_result(const Result& r, std::size_t size, std::uint64_t line_ends, Un
     }
   }
   if (decoded_as == Format::binary) {
-    const std::uint64_t in_frames = 16 * (c.frames_ok + c.overflow);
+    const std::uint64_t in_frames = 16 * (c.frames_ok + c.overflow + c.heartbeats);
     check(in_frames + c.bytes_discarded <= c.bytes_in, "frame bytes + discarded <= bytes_in");
     check(c.bytes_in - in_frames - c.bytes_discarded < 16, "fewer than 16 bytes held");
   } else if (decoded_as == Format::ascii || decoded_as == Format::motioncal) {

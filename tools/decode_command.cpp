@@ -95,7 +95,7 @@ void print_counters(const protocol::Decoder& decoder) {
       "{\"format\": \"%s\", \"bytes_in\": %llu, \"frames_ok\": %llu, \"bad_crc\": %llu, "
       "\"bad_header\": %llu, \"bytes_discarded\": %llu, \"sequence_gaps\": %llu, "
       "\"sequence_restarts\": %llu, \"overflow\": %llu, \"bad_lines\": %llu, "
-      "\"lines_ignored\": %llu}\n",
+      "\"lines_ignored\": %llu, \"heartbeats\": %llu}\n",
       protocol::to_string(decoder.format()), static_cast<unsigned long long>(c.bytes_in),
       static_cast<unsigned long long>(c.frames_ok), static_cast<unsigned long long>(c.bad_crc),
       static_cast<unsigned long long>(c.bad_header),
@@ -103,7 +103,8 @@ void print_counters(const protocol::Decoder& decoder) {
       static_cast<unsigned long long>(c.sequence_gaps),
       static_cast<unsigned long long>(c.sequence_restarts),
       static_cast<unsigned long long>(c.overflow), static_cast<unsigned long long>(c.bad_lines),
-      static_cast<unsigned long long>(c.lines_ignored));
+      static_cast<unsigned long long>(c.lines_ignored),
+      static_cast<unsigned long long>(c.heartbeats));
 }
 
 int usage_error(const std::string& message) {

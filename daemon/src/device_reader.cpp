@@ -30,7 +30,20 @@ protocol::DecoderCounters operator+(const protocol::DecoderCounters& a,
   sum.bad_lines = a.bad_lines + b.bad_lines;
   sum.sequence_restarts = a.sequence_restarts + b.sequence_restarts;
   sum.lines_ignored = a.lines_ignored + b.lines_ignored;
+  sum.heartbeats = a.heartbeats + b.heartbeats;
   return sum;
+}
+
+const char* to_string(SensorState state) {
+  switch (state) {
+    case SensorState::present:
+      return "present";
+    case SensorState::none:
+      return "none";
+    case SensorState::unknown:
+      break;
+  }
+  return "unknown";
 }
 
 DeviceReader::DeviceReader(asio::io_context& io, DeviceConfig config, SessionStore& store)
@@ -137,14 +150,30 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
   if (error == asio::error::operation_aborted || stopping_) return;
   if (bytes > 0 && decoder_) {
     samples_.clear();
+    const protocol::DecoderCounters before = decoder_->counters();
     decoder_->feed(buffer_.data(), bytes, samples_);
+    const protocol::DecoderCounters& after = decoder_->counters();
     const auto now = Clock::now();
+    // A reading (kept or an overflow) means a sensor; heartbeats alone mean none.
+    SensorState sensor = SensorState::unknown;
+    if (!samples_.empty() || after.overflow > before.overflow) {
+      sensor = SensorState::present;
+    } else if (after.heartbeats > before.heartbeats) {
+      sensor = SensorState::none;
+    }
+    SensorState was = SensorState::unknown;
     {
       std::lock_guard lock(status_mutex_);
-      current_counters_ = decoder_->counters();
+      current_counters_ = after;
       detected_format_ = decoder_->format();
       if (!samples_.empty()) last_frame_at_ = now;
+      was = sensor_;
+      if (sensor != SensorState::unknown) sensor_ = sensor;
     }
+    if (sensor == SensorState::none && was != SensorState::none)
+      log::warning("device " + config_.display_path + ": bridge connected, no sensor");
+    if (sensor == SensorState::present && was == SensorState::none)
+      log::info("device " + config_.display_path + ": sensor found");
     if (!samples_.empty()) store_.add_samples(samples_, now);
   }
   if (error) {
@@ -165,6 +194,7 @@ void DeviceReader::disconnect(const std::string& reason) {
     base_counters_ = base_counters_ + current_counters_;
     current_counters_ = {};
     error_ = "disconnected: " + reason;
+    sensor_ = SensorState::unknown;
   }
   decoder_.reset();
   log::warning("device " + config_.display_path + " disconnected: " + reason);
@@ -190,6 +220,7 @@ DeviceStatus DeviceReader::status() const {
   }
   status.reconnects = reconnects_;
   status.error = error_;
+  status.sensor = sensor_;
   status.counters = base_counters_ + current_counters_;
   return status;
 }

@@ -34,6 +34,14 @@ struct DeviceConfig {
   std::chrono::milliseconds stale_after{2000};
 };
 
+// What the bridge says about its sensor: heartbeat frames mean "bridge alive, no sensor".
+enum class SensorState {
+  unknown,  // nothing decoded on this connection yet (or a format without heartbeats)
+  present,  // the latest frames were readings
+  none,     // the latest frames were heartbeats: the bridge runs, no sensor answers it
+};
+const char* to_string(SensorState state);  // "unknown", "present", "none"
+
 struct DeviceStatus {
   std::string path;
   bool connected = false;
@@ -43,7 +51,8 @@ struct DeviceStatus {
   bool stale = false;                      // connected, but no sample for stale_after
   std::uint64_t reconnects = 0;            // successful opens after the first
   std::optional<std::string> error;        // why it is not connected
-  protocol::DecoderCounters counters;      // cumulative over all connections
+  SensorState sensor = SensorState::unknown;
+  protocol::DecoderCounters counters;  // cumulative over all connections
 };
 
 class DeviceReader {
@@ -96,6 +105,7 @@ class DeviceReader {
   protocol::DecoderCounters base_counters_;     // sum over finished connections
   protocol::DecoderCounters current_counters_;  // this connection's decoder
   protocol::Format detected_format_;
+  SensorState sensor_ = SensorState::unknown;
 };
 
 protocol::DecoderCounters operator+(const protocol::DecoderCounters& a,

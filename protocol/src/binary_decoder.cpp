@@ -116,6 +116,12 @@ class BinaryDecoder final : public Decoder {
     }
     const std::uint8_t chip_byte = frame[6];
     const std::uint8_t gain_code = frame[7];
+    if (chip_byte == MAGCAL_CHIP_NONE) {
+      // A heartbeat carries no reading: its sequence is the next measurement's, so it takes no
+      // part in gap counting.
+      ++counters_.heartbeats;
+      return true;
+    }
     if (chip_byte != MAGCAL_CHIP_HMC5883L && chip_byte != MAGCAL_CHIP_QMC5883L) {
       ++counters_.bad_header;
       return false;

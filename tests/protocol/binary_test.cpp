@@ -30,6 +30,9 @@ const Bytes kHmcOverflowFrame = {0xA5, 0x5A, 0x01, 0x0A, 0x00, 0x00, 0x00, 0x05,
 // HMC5883L, seq 3, gain 7; X = 2047, Z = -2048, Y = 0 (the 12-bit range's ends).
 const Bytes kHmcExtremesFrame = {0xA5, 0x5A, 0x01, 0x0A, 0x00, 0x03, 0x00, 0x07,
                                  0x07, 0xFF, 0xF8, 0x00, 0x00, 0x00, 0x39, 0xD1};
+// Heartbeat (chip 0xFF: bridge alive, no sensor), next sequence 7, gain 0, data all zero.
+const Bytes kHeartbeatFrame = {0xA5, 0x5A, 0x01, 0x0A, 0x00, 0x07, 0xFF, 0x00,
+                               0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xA0, 0x55};
 
 Bytes with_byte(const Bytes& frame, std::size_t index, std::uint8_t value) {
   Bytes changed;
@@ -199,6 +202,41 @@ TEST(BinaryDecoder, SequenceGapsAreCountedAcrossTheWrap) {
   const Decoded d = decode(binary_options(), stream);
   EXPECT_EQ(d.counters.sequence_gaps, 2u + 4u);
   EXPECT_EQ(d.counters.sequence_restarts, 1u);
+}
+
+TEST(FrameEncoder, HeartbeatMatchesItsGoldenFrame) {
+  Bytes frame(MAGCAL_FRAME_SIZE);
+  EXPECT_EQ(magcal_heartbeat_encode(frame.data(), 7), MAGCAL_FRAME_SIZE);
+  EXPECT_EQ(frame, kHeartbeatFrame);
+}
+
+TEST(BinaryDecoder, HeartbeatsAreCountedAndGiveNoSample) {
+  const Decoded d = decode(binary_options(), kHeartbeatFrame);
+  EXPECT_TRUE(d.samples.empty());
+  EXPECT_EQ(d.counters.heartbeats, 1u);
+  EXPECT_EQ(d.counters.frames_ok, 0u);
+  EXPECT_EQ(d.counters.bad_header, 0u);
+  EXPECT_EQ(d.counters.bytes_discarded, 0u);
+}
+
+TEST(BinaryDecoder, HeartbeatsBetweenReadingsNeitherGapNorRestart) {
+  // A sensor unplugged after seq 6 and back at 7: heartbeats carry the next sequence, 7.
+  Bytes stream = encoded(6, MAGCAL_CHIP_HMC5883L, 1, 1, 2, 3);
+  for (int i = 0; i < 3; ++i)
+    stream.insert(stream.end(), kHeartbeatFrame.begin(), kHeartbeatFrame.end());
+  const Bytes next = encoded(7, MAGCAL_CHIP_QMC5883L, 0, 4, 5, 6);
+  stream.insert(stream.end(), next.begin(), next.end());
+  const Decoded d = decode(binary_options(), stream);
+  ASSERT_EQ(d.samples.size(), 2u);
+  EXPECT_EQ(d.counters.heartbeats, 3u);
+  EXPECT_EQ(d.counters.sequence_gaps, 0u);
+  EXPECT_EQ(d.counters.sequence_restarts, 0u);
+}
+
+TEST(BinaryDecoder, HeartbeatWithABadCrcIsABadCrc) {
+  const Decoded d = decode(binary_options(), with_byte(kHeartbeatFrame, 15, 0x56));
+  EXPECT_EQ(d.counters.heartbeats, 0u);
+  EXPECT_EQ(d.counters.bad_crc, 1u);
 }
 
 TEST(BinaryDecoder, MicroteslaUsesTheFramesGain) {

@@ -63,7 +63,7 @@ inline bool same_counters(const DecoderCounters& a, const DecoderCounters& b) {
          a.bad_header == b.bad_header && a.bytes_discarded == b.bytes_discarded &&
          a.sequence_gaps == b.sequence_gaps && a.overflow == b.overflow &&
          a.bad_lines == b.bad_lines && a.sequence_restarts == b.sequence_restarts &&
-         a.lines_ignored == b.lines_ignored;
+         a.lines_ignored == b.lines_ignored && a.heartbeats == b.heartbeats;
 }
 
 inline bool same_samples(const std::vector<Sample>& a, const std::vector<Sample>& b) {

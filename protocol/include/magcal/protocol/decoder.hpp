@@ -50,6 +50,7 @@ struct DecoderCounters {
   std::uint64_t lines_ignored = 0;      // well-formed lines carrying no magnetometer sample
                                         // (MotionCal "Uni:"/"Cal1:"/"Cal2:"); empty lines
                                         // are skipped without a count
+  std::uint64_t heartbeats = 0;  // binary heartbeat frames: bridge alive, no sensor (no sample)
 };
 
 // Longest text line accepted, in bytes without its line end. A longer line is counted in

@@ -7,7 +7,7 @@
  *   2       1     version (1)
  *   3       1     length: bytes from offset 4 up to the CRC (10 in version 1)
  *   4       2     sequence number, big-endian, +1 per frame, wraps at 65536
- *   6       1     chip id (MAGCAL_CHIP_*)
+ *   6       1     chip id (MAGCAL_CHIP_*; MAGCAL_CHIP_NONE = a heartbeat: bridge alive, no sensor)
  *   7       1     gain code (HMC5883L: CRB GN bits 0..7; QMC5883L: CR2 RNG 0 = +-2 G, 1 = +-8 G)
  *   8       6     the chip's data registers verbatim, in the chip's order
  *                 HMC5883L: regs 0x03..0x08 = X, Z, Y, each big-endian int16
@@ -31,6 +31,10 @@
 
 #define MAGCAL_CHIP_HMC5883L 0u
 #define MAGCAL_CHIP_QMC5883L 1u
+/* A heartbeat: the bridge runs but no sensor answers. Gain code 0, data registers all zero; the
+ * sequence number is the one the next measurement will carry (a heartbeat is not a reading, so
+ * it neither advances nor checks the count). */
+#define MAGCAL_CHIP_NONE 0xFFu
 
 /* HMC5883L overflow: an axis reads -4096 when its ADC over/underflows (datasheet, data output
  * registers). */
@@ -82,6 +86,12 @@ static inline size_t magcal_frame_encode(uint8_t* out, uint16_t sequence, uint8_
   out[MAGCAL_FRAME_CRC_OFFSET] = MAGCAL_U8(crc >> 8);
   out[MAGCAL_FRAME_CRC_OFFSET + 1] = MAGCAL_U8(crc & 0xFFu);
   return MAGCAL_FRAME_SIZE;
+}
+
+/* Writes one heartbeat frame (MAGCAL_CHIP_NONE) into out[MAGCAL_FRAME_SIZE]. Returns the size. */
+static inline size_t magcal_heartbeat_encode(uint8_t* out, uint16_t next_sequence) {
+  static const uint8_t kNoRegisters[6] = {0, 0, 0, 0, 0, 0};
+  return magcal_frame_encode(out, next_sequence, MAGCAL_CHIP_NONE, 0u, kNoRegisters);
 }
 
 /* Packs x, y, z counts into the 6 register bytes in the chip's own order (for the simulator and
