@@ -1,9 +1,19 @@
-// hmc5883-bridge: reads an HMC5883L over I2C and sends magcal `binary` frames over USB serial
+// hmc5883-bridge: reads an HMC5883L or a QMC5883L (most "HMC5883L" GY-271 boards sold today
+// carry the QMC) over I2C and sends magcal `binary` frames over USB serial
 // (protocol/FORMAT.md). The frame encoder is protocol/include/magcal/protocol/frame.h, the same
-// header the host's simulator and tests use; see README.md for how the build finds it.
+// header the host uses; see README.md for how the build finds it.
 //
-// Register values are from the HMC5883L datasheet (Honeywell, 3-Axis Digital Compass IC).
-#include <Wire.h>
+// The loop: with no chip, detect one every 250 ms and send a heartbeat frame meanwhile (so the
+// host can tell "bridge alive, no sensor" from "no bridge"); with a chip, poll it and send each
+// measurement once. The sequence number counts measurements: +1 per frame sent and +1 per
+// measurement lost, so the host's sequence_gaps are real losses. A chip silent for 250 ms is
+// taken as unplugged and detected again.
+#include <Arduino.h>
+
+#include "hmc5883l.h"
+#include "i2c_bus.h"
+#include "qmc5883l.h"
+#include "sensor.h"
 
 #if __has_include("frame.h")
 #include "frame.h"  // copied next to the sketch
@@ -13,55 +23,68 @@
 
 namespace {
 
-const uint8_t kHmcAddress = 0x1E;  // 7-bit I2C address
+enum class Sensor : uint8_t {
+  none,      // no chip answered: heartbeats, detection every kDetectEveryMs
+  hmc5883l,  // an HMC5883L at 0x1E
+  qmc5883l,  // a QMC5883L at 0x0D
+};
 
-// Registers.
-const uint8_t kRegConfigA = 0x00;
-const uint8_t kRegConfigB = 0x01;
-const uint8_t kRegMode = 0x02;
-const uint8_t kRegDataXMsb = 0x03;  // X MSB, X LSB, Z MSB, Z LSB, Y MSB, Y LSB
-const uint8_t kRegStatus = 0x09;    // bit 0 RDY: new data in all six data registers
-const uint8_t kRegIdA = 0x0A;       // identification: 'H', '4', '3'
-
-// CRA = 0x78: MA = 11 (average 8 samples per output), DO = 110 (75 Hz output), MS = 00 (normal
-// measurement, no bias).
-const uint8_t kConfigA = 0x78;
-// CRB gain code GN (bits 7..5): 1 = +-1.3 Ga, 1090 LSB/gauss, the chip's default. Earth's field
-// (0.25-0.65 G) stays well inside its range; the code travels in every frame.
-const uint8_t kGainCode = 1;
-// Mode register 0x00: continuous-measurement mode.
-const uint8_t kModeContinuous = 0x00;
-
-const uint32_t kSerialBaud = 115200;  // 75 frames/s * 16 bytes = 1200 B/s, far below the line's
+const uint32_t kSerialBaud = 115200;  // 200 frames/s * 16 bytes = 3200 B/s, a third of the line
+const uint32_t kDetectEveryMs = 250;  // also the heartbeat period
+const uint32_t kSilentForUs = 250000UL;  // a chip that long without an ACK is unplugged
 const uint8_t kLedPin = LED_BUILTIN;
 
-uint16_t g_sequence = 0;
+Sensor g_sensor = Sensor::none;
+uint16_t g_sequence = 0;  // the next measurement's sequence number
+uint32_t g_last_detect_ms = 0;
+uint32_t g_last_answer_us = 0;
 
-bool write_register(uint8_t reg, uint8_t value) {
-  Wire.beginTransmission(kHmcAddress);
-  Wire.write(reg);
-  Wire.write(value);
-  return Wire.endTransmission() == 0;
+void send(uint8_t chip_id, uint8_t gain_code, const uint8_t* registers) {
+  uint8_t frame[MAGCAL_FRAME_SIZE];
+  magcal_frame_encode(frame, g_sequence++, chip_id, gain_code, registers);
+  Serial.write(frame, sizeof frame);
 }
 
-// Reads `count` consecutive registers from `reg` (the chip auto-increments its pointer).
-bool read_registers(uint8_t reg, uint8_t* out, uint8_t count) {
-  Wire.beginTransmission(kHmcAddress);
-  Wire.write(reg);
-  if (Wire.endTransmission(false) != 0) return false;
-  if (Wire.requestFrom(kHmcAddress, count) != count) return false;
-  for (uint8_t i = 0; i < count; ++i) out[i] = static_cast<uint8_t>(Wire.read());
-  return true;
+void send_heartbeat() {
+  uint8_t frame[MAGCAL_FRAME_SIZE];
+  magcal_heartbeat_encode(frame, g_sequence);
+  Serial.write(frame, sizeof frame);
 }
 
-bool configure() {
-  uint8_t id[3];
-  if (!read_registers(kRegIdA, id, 3) || id[0] != 'H' || id[1] != '4' || id[2] != '3') {
-    return false;  // not an HMC5883L (a QMC5883L answers at 0x0D instead)
+void detect() {
+  const uint32_t now_us = micros();
+  if (bridge::hmc_detect(now_us)) {
+    g_sensor = Sensor::hmc5883l;
+  } else if (bridge::qmc_detect(now_us)) {
+    g_sensor = Sensor::qmc5883l;
+  } else {
+    digitalWrite(kLedPin, !digitalRead(kLedPin));  // blink while there is no chip
+    send_heartbeat();
+    return;
   }
-  return write_register(kRegConfigA, kConfigA) &&
-         write_register(kRegConfigB, static_cast<uint8_t>(kGainCode << 5)) &&
-         write_register(kRegMode, kModeContinuous);
+  digitalWrite(kLedPin, LOW);
+  g_last_answer_us = now_us;
+}
+
+void poll_sensor() {
+  const uint32_t now_us = micros();
+  const bool hmc = g_sensor == Sensor::hmc5883l;
+  const bridge::Poll poll = hmc ? bridge::hmc_poll(now_us) : bridge::qmc_poll(now_us);
+  const uint8_t chip_id = hmc ? MAGCAL_CHIP_HMC5883L : MAGCAL_CHIP_QMC5883L;
+  const uint8_t gain_code = hmc ? bridge::kHmcGainCode : bridge::kQmcGainCode;
+  if (poll.earlier) {
+    g_sequence = static_cast<uint16_t>(g_sequence + poll.earlier_lost);
+    send(chip_id, gain_code, poll.earlier_registers);
+  }
+  g_sequence = static_cast<uint16_t>(g_sequence + poll.lost);
+  if (poll.reading) send(chip_id, gain_code, poll.registers);
+  if (!poll.asked) return;
+  if (poll.answered) {
+    g_last_answer_us = now_us;
+  } else if (now_us - g_last_answer_us > kSilentForUs) {
+    g_sensor = Sensor::none;  // unplugged: back to heartbeats and detection
+    g_last_detect_ms = millis();
+  }
 }
 
 }  // namespace
@@ -69,28 +92,18 @@ bool configure() {
 void setup() {
   pinMode(kLedPin, OUTPUT);
   Serial.begin(kSerialBaud);
-  Wire.begin();
-  Wire.setClock(400000);  // the HMC5883L supports 400 kHz fast mode
-  // Keep trying until the chip answers: blink while it does not.
-  while (!configure()) {
-    digitalWrite(kLedPin, !digitalRead(kLedPin));
-    delay(250);
-  }
-  digitalWrite(kLedPin, LOW);
-  delay(7);  // the first measurement is ready ~6 ms after entering continuous mode
+  bridge::i2c_begin();
+  detect();
+  g_last_detect_ms = millis();
 }
 
 void loop() {
-  uint8_t status = 0;
-  if (!read_registers(kRegStatus, &status, 1) || (status & 0x01u) == 0) return;  // not ready
-  uint8_t registers[6];
-  if (!read_registers(kRegDataXMsb, registers, sizeof registers)) {
-    // A failed I2C read loses this reading: the sequence still advances, so the host counts
-    // it as a gap.
-    ++g_sequence;
+  if (g_sensor != Sensor::none) {
+    poll_sensor();
     return;
   }
-  uint8_t frame[MAGCAL_FRAME_SIZE];
-  magcal_frame_encode(frame, g_sequence++, MAGCAL_CHIP_HMC5883L, kGainCode, registers);
-  Serial.write(frame, sizeof frame);
+  if (millis() - g_last_detect_ms >= kDetectEveryMs) {
+    g_last_detect_ms = millis();
+    detect();
+  }
 }

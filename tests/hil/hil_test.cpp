@@ -1,0 +1,410 @@
+// The bridge firmware on a simulated ATmega328P (simavr) with datasheet models of the
+// HMC5883L and QMC5883L on its I2C bus; its UART goes through a pty to the real magcald. Every
+// measurement a model produced must reach magcald's samples exactly once, in order; the
+// sequence gaps magcald counts must equal the measurements really lost.
+//
+// Simulated durations are short (the simulator runs the AVR at roughly real speed on one core),
+// and every time below is simulated time from the AVR's clock.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <functional>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <tuple>
+#include <vector>
+
+#include "avr_rig.hpp"
+#include "daemon_harness.hpp"
+#include "hmc5883l_model.hpp"
+#include "qmc5883l_model.hpp"
+
+namespace magcal::hil {
+namespace {
+
+using namespace std::chrono_literals;
+using magcal::testing::DaemonConfig;
+using magcal::testing::DaemonProcess;
+using magcal::testing::PtyPair;
+using magcal::testing::wait_until;
+
+enum class Chip { hmc5883l, qmc5883l };
+
+// The firmware built for a pair of rates (tests/hil/CMakeLists.txt).
+std::string firmware(unsigned hmc_hz, unsigned qmc_hz) {
+  return std::string(MAGCAL_HIL_FIRMWARE_DIR) + "/" + std::to_string(hmc_hz) + "hz-" +
+         std::to_string(qmc_hz) + "hz/hmc5883-bridge.elf";
+}
+
+struct Triple {
+  long x, y, z;
+  bool operator==(const Triple&) const = default;
+  bool operator<(const Triple& o) const { return std::tie(x, y, z) < std::tie(o.x, o.y, o.z); }
+};
+
+// What a scenario measured, for the assertions and for the log.
+struct Figures {
+  std::size_t produced = 0;  // measurements the model placed
+  std::size_t read = 0;      // of those, read by the firmware
+  std::size_t received = 0;  // samples magcald stored
+  std::size_t repeats = 0;   // received samples equal to an earlier one
+  std::uint64_t gaps = 0, bad_crc = 0, overflow = 0, heartbeats = 0, restarts = 0;
+  std::uint64_t expected_gaps = 0;  // measurement slots lost, from the model's timeline
+};
+
+// One rig: the firmware in simavr, a pty, magcald reading it with a session collecting.
+class Bench {
+ public:
+  explicit Bench(const std::string& elf) : rig_(elf) {
+    DaemonConfig config;
+    config.args = {"--device", pty_.slave_path(), "--format", "binary"};
+    daemon_ = std::make_unique<DaemonProcess>(config);
+    daemon_->start();
+    if (!daemon_->wait_healthy(30s)) throw std::runtime_error("magcald did not come up");
+    if (daemon_->post("/start", "{}").status != 201) throw std::runtime_error("no session");
+  }
+
+  AvrRig& rig() { return rig_; }
+  DaemonProcess& daemon() { return *daemon_; }
+
+  // Runs the AVR until t_us, passing its UART bytes on to magcald every 5 ms of simulated
+  // time; `each_ms` runs once per simulated millisecond (fault injection).
+  void run_until_us(std::uint64_t t_us, const std::function<void(std::uint64_t)>& each_ms = {}) {
+    while (rig_.now_us() < t_us) {
+      const std::uint64_t step_end = std::min<std::uint64_t>(t_us, rig_.now_us() + 5000);
+      while (rig_.now_us() < step_end) {
+        rig_.run_until_us(std::min<std::uint64_t>(step_end, rig_.now_us() + 1000));
+        if (each_ms) each_ms(rig_.now_us());
+      }
+      const auto bytes = rig_.take_uart_bytes();
+      if (!bytes.empty()) pty_.write(bytes);
+      written_ += bytes.size();
+    }
+  }
+
+  // Waits until magcald has decoded every byte written so far.
+  void drain() {
+    const bool all_in = wait_until(
+        [&] {
+          const auto status = daemon_->status();
+          return !status.is_null() &&
+                 status["counters"]["bytes_in"].get<std::uint64_t>() == written_;
+        },
+        60s);
+    if (!all_in) throw std::runtime_error("magcald did not read every byte the bridge sent");
+  }
+
+  std::vector<Triple> samples() const {
+    std::vector<Triple> out;
+    const auto reply = daemon_->get("/samples");
+    std::istringstream lines(reply.body);
+    std::string line;
+    std::getline(lines, line);  // header
+    while (std::getline(lines, line)) {
+      Triple t{};
+      if (std::sscanf(line.c_str(), "%ld,%ld,%ld", &t.x, &t.y, &t.z) == 3) out.push_back(t);
+    }
+    return out;
+  }
+
+  nlohmann::json counters() const { return daemon_->status()["counters"]; }
+
+ private:
+  PtyPair pty_;
+  AvrRig rig_;
+  std::unique_ptr<DaemonProcess> daemon_;
+  std::uint64_t written_ = 0;
+};
+
+// The samples magcald should hold: every measurement the firmware read, overflow dropped.
+std::vector<Triple> expected_samples(const std::vector<Measurement>& log) {
+  std::vector<Triple> out;
+  for (const Measurement& m : log)
+    if (m.read && !m.overflow) out.push_back({m.x, m.y, m.z});
+  return out;
+}
+
+// Measurements lost between the first and the last one read: slots of `period_us` in that
+// span that did not deliver one (never made, or made and overwritten/unread).
+std::uint64_t lost_slots(const std::vector<Measurement>& log, std::uint64_t period_us) {
+  const Measurement* first = nullptr;
+  const Measurement* last = nullptr;
+  std::uint64_t read = 0;
+  for (const Measurement& m : log) {
+    if (!m.read) continue;
+    if (first == nullptr) first = &m;
+    last = &m;
+    ++read;
+  }
+  if (first == nullptr) return 0;
+  const double span = static_cast<double>(last->t_us - first->t_us);
+  const auto slots =
+      static_cast<std::uint64_t>(std::llround(span / static_cast<double>(period_us))) + 1;
+  return slots - read;
+}
+
+Figures measure(Bench& bench, const ChipModel& model, std::uint64_t period_us) {
+  bench.drain();
+  Figures f;
+  f.produced = model.measurements().size();
+  for (const Measurement& m : model.measurements()) {
+    if (m.read) ++f.read;
+  }
+  const std::vector<Triple> got = bench.samples();
+  f.received = got.size();
+  // A re-read result is sent again right after itself (the field turns, so two successive
+  // measurements always differ).
+  for (std::size_t i = 1; i < got.size(); ++i) {
+    if (got[i] == got[i - 1]) ++f.repeats;
+  }
+  const auto c = bench.counters();
+  f.gaps = c["sequence_gaps"].get<std::uint64_t>();
+  f.bad_crc = c["bad_crc"].get<std::uint64_t>();
+  f.overflow = c["overflow"].get<std::uint64_t>();
+  f.heartbeats = c["heartbeats"].get<std::uint64_t>();
+  f.restarts = c["sequence_restarts"].get<std::uint64_t>();
+  f.expected_gaps = lost_slots(model.measurements(), period_us);
+  return f;
+}
+
+void log_figures(const std::string& scenario, const Figures& f) {
+  std::printf(
+      "HIL %s: produced %zu, read %zu, received %zu, repeats %zu, gaps %llu (lost slots %llu), "
+      "bad_crc %llu, overflow %llu, heartbeats %llu\n",
+      scenario.c_str(), f.produced, f.read, f.received, f.repeats,
+      static_cast<unsigned long long>(f.gaps), static_cast<unsigned long long>(f.expected_gaps),
+      static_cast<unsigned long long>(f.bad_crc), static_cast<unsigned long long>(f.overflow),
+      static_cast<unsigned long long>(f.heartbeats));
+}
+
+// What every scenario with a sensor must show: the samples are exactly the measurements the
+// firmware read, in order, once each; the gaps are the lost slots; nothing corrupt.
+void expect_exactly_once(Bench& bench, const ChipModel& model, const Figures& f) {
+  EXPECT_EQ(bench.samples(), expected_samples(model.measurements()));
+  EXPECT_EQ(f.repeats, 0u);
+  EXPECT_EQ(f.gaps, f.expected_gaps);
+  EXPECT_EQ(f.bad_crc, 0u);
+  EXPECT_EQ(f.restarts, 0u);
+}
+
+struct RateCase {
+  Chip chip;
+  unsigned rate_hz;
+  unsigned hmc_hz, qmc_hz;  // the firmware variant
+};
+
+std::string case_name(const ::testing::TestParamInfo<RateCase>& info) {
+  return std::string(info.param.chip == Chip::hmc5883l ? "hmc5883l_" : "qmc5883l_") +
+         std::to_string(info.param.rate_hz) + "hz";
+}
+
+// About 60 measurements at any rate, at least half a second.
+std::uint64_t duration_us(unsigned rate_hz) {
+  return std::max<std::uint64_t>(500'000, 60'000'000ull / rate_hz);
+}
+
+class EveryRate : public ::testing::TestWithParam<RateCase> {};
+
+TEST_P(EveryRate, EveryMeasurementReachesMagcaldOnceInOrder) {
+  const RateCase& p = GetParam();
+  Bench bench(firmware(p.hmc_hz, p.qmc_hz));
+  std::unique_ptr<ChipModel> model;
+  if (p.chip == Chip::hmc5883l) {
+    model = std::make_unique<Hmc5883lModel>(bench.rig().avr());
+  } else {
+    model = std::make_unique<Qmc5883lModel>(bench.rig().avr());
+  }
+  bench.rig().plug(model.get());
+  const std::uint64_t end_us = duration_us(p.rate_hz);
+  bench.run_until_us(end_us);
+  const std::uint64_t period_us = 1'000'000 / p.rate_hz;
+  const Figures f = measure(bench, *model, period_us);
+  log_figures(case_name({p, 0}), f);
+
+  expect_exactly_once(bench, *model, f);
+  EXPECT_EQ(f.gaps, 0u);
+  EXPECT_EQ(f.overflow, 0u);
+  // Nothing lost but, at most, the last measurement still unread when the run ended.
+  EXPECT_GE(f.read + 1, f.produced);
+  // The measurements kept the rate: a run of T seconds at R Hz made R*T of them, give or take
+  // the start-up (detection, the first measurement).
+  const double expected = static_cast<double>(end_us) * 1e-6 * p.rate_hz;
+  EXPECT_GE(static_cast<double>(f.produced), expected * 0.9 - 2);
+  EXPECT_LE(static_cast<double>(f.produced), expected + 1);
+  if (p.chip == Chip::qmc5883l) {
+    const auto& qmc = static_cast<const Qmc5883lModel&>(*model);
+    EXPECT_TRUE(qmc.set_reset_ok()) << "SET/RESET period register not set to 0x01";
+    EXPECT_EQ(qmc.odr_hz(), p.rate_hz);
+  } else {
+    EXPECT_EQ(static_cast<const Hmc5883lModel&>(*model).unsupported_modes(), 0u);
+  }
+  EXPECT_EQ(bench.daemon().status()["device"]["sensor"], "present");
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Bridge, EveryRate,
+    ::testing::Values(RateCase{Chip::hmc5883l, 15, 15, 10}, RateCase{Chip::hmc5883l, 75, 75, 50},
+                      RateCase{Chip::hmc5883l, 160, 160, 100}, RateCase{Chip::qmc5883l, 10, 15, 10},
+                      RateCase{Chip::qmc5883l, 50, 75, 50}, RateCase{Chip::qmc5883l, 100, 160, 100},
+                      RateCase{Chip::qmc5883l, 200, 160, 200}),
+    case_name);
+
+// Each fault scenario runs the highest rate of its chip, where timing is tightest.
+struct FaultCase {
+  Chip chip;
+  unsigned rate_hz;
+};
+const FaultCase kFastHmc{Chip::hmc5883l, 160};
+const FaultCase kFastQmc{Chip::qmc5883l, 200};
+
+std::unique_ptr<ChipModel> make_model(Chip chip, AvrRig& rig) {
+  if (chip == Chip::hmc5883l) return std::make_unique<Hmc5883lModel>(rig.avr());
+  return std::make_unique<Qmc5883lModel>(rig.avr());
+}
+
+std::string chip_name(Chip chip) {
+  return chip == Chip::hmc5883l ? "hmc5883l" : "qmc5883l";
+}
+
+class Faults : public ::testing::TestWithParam<FaultCase> {
+ protected:
+  std::string elf() const { return firmware(160, GetParam().chip == Chip::qmc5883l ? 200 : 100); }
+  std::uint64_t period_us() const { return 1'000'000 / GetParam().rate_hz; }
+  std::string name(const char* scenario) const {
+    return chip_name(GetParam().chip) + " " + std::to_string(GetParam().rate_hz) + " Hz " +
+           scenario;
+  }
+};
+
+std::string fault_name(const ::testing::TestParamInfo<FaultCase>& info) {
+  return chip_name(info.param.chip);
+}
+
+TEST_P(Faults, ReadGlitchesAreRetriedWithoutFalseGaps) {
+  Bench bench(elf());
+  auto model = make_model(GetParam().chip, bench.rig());
+  bench.rig().plug(model.get());
+  // One NACKed transaction every 7 ms of simulated time: each costs the firmware one retry.
+  bench.run_until_us(800'000, [&](std::uint64_t t_us) {
+    if (t_us > 100'000 && t_us % 7000 < 1000) model->nack_next(1);
+  });
+  const Figures f = measure(bench, *model, period_us());
+  log_figures(name("read glitches"), f);
+  EXPECT_GT(model->nacks_given(), 50u);
+  expect_exactly_once(bench, *model, f);
+  EXPECT_EQ(f.gaps, 0u);  // every glitch was retried: nothing was lost
+}
+
+TEST_P(Faults, AnOutageGivesGapsEqualToTheMeasurementsLost) {
+  Bench bench(elf());
+  auto model = make_model(GetParam().chip, bench.rig());
+  bench.rig().plug(model.get());
+  // 60 ms without an ACK: shorter than the firmware's 250 ms "unplugged" limit.
+  model->nack_between(300'000, 360'000);
+  bench.run_until_us(700'000);
+  const Figures f = measure(bench, *model, period_us());
+  log_figures(name("60 ms outage"), f);
+  expect_exactly_once(bench, *model, f);
+  // 60 ms at this rate is about this many slots; the exact figure is the model's timeline.
+  const auto slots = 60'000 / period_us();
+  EXPECT_GE(f.gaps, slots - 1);
+  EXPECT_LE(f.gaps, slots + 2);
+}
+
+TEST_P(Faults, OverflowIsCountedAndDropped) {
+  Bench bench(elf());
+  auto model = make_model(GetParam().chip, bench.rig());
+  bench.rig().plug(model.get());
+  model->overflow_between(200'000, 300'000);
+  bench.run_until_us(500'000);
+  const Figures f = measure(bench, *model, period_us());
+  log_figures(name("overflow for 100 ms"), f);
+  std::uint64_t overflowed = 0;
+  for (const Measurement& m : model->measurements()) overflowed += m.read && m.overflow ? 1 : 0;
+  EXPECT_GE(overflowed, 100'000 / period_us() - 1);
+  EXPECT_EQ(f.overflow, overflowed);
+  expect_exactly_once(bench, *model, f);  // the overflowing ones are not among the samples
+  EXPECT_EQ(f.gaps, 0u);
+}
+
+TEST_P(Faults, ABusHeldLowIsRecovered) {
+  Bench bench(elf());
+  auto model = make_model(GetParam().chip, bench.rig());
+  bench.rig().plug(model.get());
+  bench.run_until_us(300'000);
+  // A slave stuck mid-byte: it lets SDA go after 5 clocks on SCL.
+  bench.rig().hold_sda_low(5);
+  bench.run_until_us(700'000);
+  const Figures f = measure(bench, *model, period_us());
+  log_figures(name("SDA held low"), f);
+  EXPECT_FALSE(bench.rig().sda_held());
+  EXPECT_EQ(bench.rig().bus_clears(), 1u);
+  expect_exactly_once(bench, *model, f);
+  // The firmware's 5 ms Wire timeout plus the bus clear cost a few slots at most.
+  EXPECT_LE(f.gaps, 4u);
+  // Measurements went on after the recovery.
+  ASSERT_FALSE(model->measurements().empty());
+  EXPECT_GT(model->measurements().back().t_us, 650'000u);
+  EXPECT_TRUE(model->measurements().back().read || model->measurements().end()[-2].read);
+}
+
+TEST_P(Faults, NoSensorGivesHeartbeatsAndALateSensorIsPickedUp) {
+  Bench bench(elf());
+  bench.run_until_us(1'100'000);  // no chip on the bus
+  bench.drain();
+  auto c = bench.counters();
+  // One heartbeat per 250 ms detection round, the first at start-up.
+  EXPECT_GE(c["heartbeats"].get<std::uint64_t>(), 4u);
+  EXPECT_EQ(c["frames_ok"].get<std::uint64_t>(), 0u);
+  EXPECT_EQ(c["bad_crc"].get<std::uint64_t>(), 0u);
+  auto status = bench.daemon().status();
+  EXPECT_TRUE(status["device"]["connected"].get<bool>());
+  EXPECT_EQ(status["device"]["sensor"], "none");
+  EXPECT_NE(bench.daemon().log_text().find("bridge connected, no sensor"), std::string::npos);
+
+  auto model = make_model(GetParam().chip, bench.rig());
+  bench.rig().plug(model.get());  // the sensor is plugged in
+  bench.run_until_us(1'700'000);
+  const Figures f = measure(bench, *model, period_us());
+  log_figures(name("no sensor, then plugged in"), f);
+  EXPECT_GT(f.received, 40u);
+  expect_exactly_once(bench, *model, f);
+  EXPECT_EQ(bench.daemon().status()["device"]["sensor"], "present");
+}
+
+TEST_P(Faults, AnUnpluggedSensorIsDetectedAgain) {
+  Bench bench(elf());
+  auto model = make_model(GetParam().chip, bench.rig());
+  bench.rig().plug(model.get());
+  bench.run_until_us(300'000);
+  bench.rig().unplug(model.get());
+  bench.run_until_us(900'000);
+  bench.drain();
+  EXPECT_EQ(bench.daemon().status()["device"]["sensor"], "none");
+  const std::uint64_t before = bench.counters()["heartbeats"].get<std::uint64_t>();
+  EXPECT_GE(before, 1u);
+  // The same chip again, power-cycled: a fresh model, configured anew by the firmware.
+  auto again = make_model(GetParam().chip, bench.rig());
+  bench.rig().plug(again.get());
+  bench.run_until_us(1'400'000);
+  bench.drain();
+  const auto c = bench.counters();
+  EXPECT_EQ(bench.daemon().status()["device"]["sensor"], "present");
+  EXPECT_EQ(c["bad_crc"].get<std::uint64_t>(), 0u);
+  EXPECT_EQ(c["sequence_restarts"].get<std::uint64_t>(), 0u);
+  std::vector<Triple> want = expected_samples(model->measurements());
+  const std::vector<Triple> second = expected_samples(again->measurements());
+  want.insert(want.end(), second.begin(), second.end());
+  EXPECT_EQ(bench.samples(), want);
+  std::printf("HIL %s: samples %zu + %zu, heartbeats while unplugged %llu, gaps %llu\n",
+              name("unplugged 600 ms").c_str(), expected_samples(model->measurements()).size(),
+              second.size(), static_cast<unsigned long long>(before),
+              static_cast<unsigned long long>(c["sequence_gaps"].get<std::uint64_t>()));
+}
+
+INSTANTIATE_TEST_SUITE_P(Bridge, Faults, ::testing::Values(kFastHmc, kFastQmc), fault_name);
+
+}  // namespace
+}  // namespace magcal::hil
