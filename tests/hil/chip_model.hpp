@@ -33,6 +33,10 @@ class ChipModel : public I2cDevice {
     overflow_to_us_ = to_us;
   }
 
+  // Ends the scenario: from now on the chip NACKs everything and its results are not logged,
+  // so the frames still in the bridge's UART can drain without new ones following.
+  void freeze() { frozen_ = true; }
+
   const std::vector<Measurement>& measurements() const { return measurements_; }
   unsigned nacks_given() const { return nacks_given_; }
 
@@ -42,6 +46,7 @@ class ChipModel : public I2cDevice {
   // now_us: the simulated time, for the outage window.
   virtual std::uint64_t now_us() const = 0;
   virtual void begin(bool read) = 0;
+  bool frozen() const { return frozen_; }
   double field_scale(std::uint64_t t_us) const {
     return t_us >= overflow_from_us_ && t_us < overflow_to_us_ ? 10.0 : 1.0;
   }
@@ -49,6 +54,7 @@ class ChipModel : public I2cDevice {
   std::vector<Measurement> measurements_;
 
  private:
+  bool frozen_ = false;
   unsigned nacks_left_ = 0;
   unsigned nacks_given_ = 0;
   std::uint64_t outage_from_us_ = 0, outage_to_us_ = 0;

@@ -145,7 +145,15 @@ std::uint64_t lost_slots(const std::vector<Measurement>& log, std::uint64_t peri
   return slots - read;
 }
 
-Figures measure(Bench& bench, const ChipModel& model, std::uint64_t period_us) {
+// Ends a scenario: the chip stops answering and the bridge gets 5 ms (three frame times at
+// simavr's 11 bits a byte) to send what it has already read.
+void finish(Bench& bench, ChipModel& model) {
+  model.freeze();
+  bench.run_until_us(bench.rig().now_us() + 5000);
+}
+
+Figures measure(Bench& bench, ChipModel& model, std::uint64_t period_us) {
+  finish(bench, model);
   bench.drain();
   Figures f;
   f.produced = model.measurements().size();
@@ -179,10 +187,25 @@ void log_figures(const std::string& scenario, const Figures& f) {
       static_cast<unsigned long long>(f.heartbeats));
 }
 
+// The samples equal, and if not, where they part (gtest's dump of two long vectors is unreadable).
+void expect_same_samples(const std::vector<Triple>& got, const std::vector<Triple>& want) {
+  std::size_t i = 0;
+  while (i < got.size() && i < want.size() && got[i] == want[i]) ++i;
+  EXPECT_TRUE(i == got.size() && i == want.size())
+      << "received " << got.size() << " samples, expected " << want.size()
+      << "; first difference at index " << i
+      << (i < got.size() ? " got (" + std::to_string(got[i].x) + "," + std::to_string(got[i].y) +
+                               "," + std::to_string(got[i].z) + ")"
+                         : std::string(" got nothing"))
+      << (i < want.size() ? " want (" + std::to_string(want[i].x) + "," +
+                                std::to_string(want[i].y) + "," + std::to_string(want[i].z) + ")"
+                          : std::string(" want nothing"));
+}
+
 // What every scenario with a sensor must show: the samples are exactly the measurements the
 // firmware read, in order, once each; the gaps are the lost slots; nothing corrupt.
 void expect_exactly_once(Bench& bench, const ChipModel& model, const Figures& f) {
-  EXPECT_EQ(bench.samples(), expected_samples(model.measurements()));
+  expect_same_samples(bench.samples(), expected_samples(model.measurements()));
   EXPECT_EQ(f.repeats, 0u);
   EXPECT_EQ(f.gaps, f.expected_gaps);
   EXPECT_EQ(f.bad_crc, 0u);
@@ -389,6 +412,7 @@ TEST_P(Faults, AnUnpluggedSensorIsDetectedAgain) {
   auto again = make_model(GetParam().chip, bench.rig());
   bench.rig().plug(again.get());
   bench.run_until_us(1'400'000);
+  finish(bench, *again);
   bench.drain();
   const auto c = bench.counters();
   EXPECT_EQ(bench.daemon().status()["device"]["sensor"], "present");
@@ -397,7 +421,7 @@ TEST_P(Faults, AnUnpluggedSensorIsDetectedAgain) {
   std::vector<Triple> want = expected_samples(model->measurements());
   const std::vector<Triple> second = expected_samples(again->measurements());
   want.insert(want.end(), second.begin(), second.end());
-  EXPECT_EQ(bench.samples(), want);
+  expect_same_samples(bench.samples(), want);
   std::printf("HIL %s: samples %zu + %zu, heartbeats while unplugged %llu, gaps %llu\n",
               name("unplugged 600 ms").c_str(), expected_samples(model->measurements()).size(),
               second.size(), static_cast<unsigned long long>(before),

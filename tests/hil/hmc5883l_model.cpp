@@ -118,7 +118,7 @@ void Hmc5883lModel::place_result() {
     reg_[kRegDataFirst + 2 * i] = static_cast<std::uint8_t>(u >> 8);
     reg_[kRegDataFirst + 2 * i + 1] = static_cast<std::uint8_t>(u & 0xFF);
   }
-  measurements_.push_back(m);
+  if (!frozen()) measurements_.push_back(m);
   data_read_mask_ = 0;
   current_counted_ = false;
 }

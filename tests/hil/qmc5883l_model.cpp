@@ -120,7 +120,7 @@ void Qmc5883lModel::place_result() {
   }
   status = static_cast<std::uint8_t>((status & ~kOvl) | kDrdy | (overflow ? kOvl : 0));
   reg_[kRegStatus] = status;
-  measurements_.push_back(m);
+  if (!frozen()) measurements_.push_back(m);
 }
 
 std::uint8_t Qmc5883lModel::read() {
