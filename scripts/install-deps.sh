@@ -8,6 +8,7 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   clang clang-format libclang-rt-14-dev
   socat curl procps python3
+  gcc-avr avr-libc binutils-avr arduino-core-avr libsimavr-dev
 )
 if [[ "${MAGCAL_WITH_BROWSER:-0}" == 1 ]]; then
   packages+=(chromium nodejs)

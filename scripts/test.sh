@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The whole test suite, as CI runs it: installs what it needs, then
 #   format  - clang-format check of every C/C++ file of ours
-#   release - -Werror build with the strict warning set, every test
+#   release - -Werror build with the strict warning set, every test (the HIL tests included:
+#             the bridge firmware built with avr-gcc, run in simavr)
 #   asan    - the whole suite again under ASan + UBSan, -fno-sanitize-recover=all
 #   fuzz    - each libFuzzer target for MAGCAL_FUZZ_SECONDS on top of its replayed corpus
 # MAGCAL_STAGES="release asan" picks stages (default: all).
@@ -32,6 +33,9 @@ if has release; then
   echo "== release: -Werror build and every test"
   build build/ci -DCMAKE_BUILD_TYPE=RelWithDebInfo
   ctest --test-dir build/ci --output-on-failure -j "$jobs" --timeout 600
+  # hil: the build above made the bridge firmware with Debian's avr-gcc (tests/hil) and ctest
+  # ran it in simavr (label hil); the default build's flash/RAM, for the log.
+  make -s -C firmware OUT="$root/build/ci/firmware/default"
 fi
 
 if has asan; then

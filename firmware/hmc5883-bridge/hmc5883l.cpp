@@ -52,8 +52,7 @@ bool trigger() {
 
 bool hmc_detect(uint32_t now_us) {
   uint8_t id[3];
-  if (!i2c_read(kAddress, kRegIdA, id, sizeof id) || id[0] != 'H' || id[1] != '4' ||
-      id[2] != '3') {
+  if (!i2c_read(kAddress, kRegIdA, id, sizeof id) || id[0] != 'H' || id[1] != '4' || id[2] != '3') {
     return false;
   }
   if (!i2c_write(kAddress, kRegConfigA, kConfigA) ||

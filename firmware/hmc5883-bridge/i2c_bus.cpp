@@ -28,7 +28,9 @@ void start_wire() {
 
 // Lines are released by making the pin an input with its pull-up and pulled low by driving 0,
 // as an open-drain bus must be.
-void release(uint8_t pin) { pinMode(pin, INPUT_PULLUP); }
+void release(uint8_t pin) {
+  pinMode(pin, INPUT_PULLUP);
+}
 void pull_low(uint8_t pin) {
   digitalWrite(pin, LOW);
   pinMode(pin, OUTPUT);
@@ -80,7 +82,9 @@ bool read_once(uint8_t address, uint8_t reg, uint8_t* out, uint8_t count) {
 
 }  // namespace
 
-void i2c_begin() { start_wire(); }
+void i2c_begin() {
+  start_wire();
+}
 
 bool i2c_write(uint8_t address, uint8_t reg, uint8_t value) {
   for (uint8_t attempt = 0; attempt < kAttempts; ++attempt) {
@@ -99,6 +103,8 @@ bool i2c_read(uint8_t address, uint8_t reg, uint8_t* out, uint8_t count) {
   return false;
 }
 
-uint16_t i2c_recoveries() { return g_recoveries; }
+uint16_t i2c_recoveries() {
+  return g_recoveries;
+}
 
 }  // namespace bridge

@@ -22,7 +22,7 @@ const uint8_t kRegChipId = 0x0D;
 const uint8_t kChipId = 0xFF;
 const uint8_t kStatusDataReady = 0x01;
 const uint8_t kStatusDataSkipped = 0x04;  // DOR, bit 2
-const uint8_t kControl2RollOver = 0x40;        // ROL_PNT
+const uint8_t kControl2RollOver = 0x40;   // ROL_PNT
 // The datasheet asks for SET/RESET period FBR = 0x01.
 const uint8_t kSetResetPeriod = 0x01;
 
@@ -59,7 +59,9 @@ uint8_t g_read_since_fresh = 0;  // results read after it
 bool g_have_held = false;
 uint8_t g_held[6];
 
-uint8_t clamp(uint32_t n) { return static_cast<uint8_t>(n > 255 ? 255 : n); }
+uint8_t clamp(uint32_t n) {
+  return static_cast<uint8_t>(n > 255 ? 255 : n);
+}
 
 }  // namespace
 

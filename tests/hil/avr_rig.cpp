@@ -17,6 +17,7 @@
 #include <simavr/sim_elf.h>
 
 #include <algorithm>
+#include <cstdlib>
 #include <stdexcept>
 
 namespace magcal::hil {
@@ -38,6 +39,13 @@ AvrRig::AvrRig(const std::string& elf_path) {
   avr_->frequency = kCpuHz;
   avr_->log = LOG_ERROR;
   avr_load_firmware(avr_, &firmware);
+  // avr_load_firmware copied what it needs; the buffers elf_read_firmware allocated are ours.
+  std::free(firmware.flash);
+  std::free(firmware.eeprom);
+  std::free(firmware.fuse);
+  std::free(firmware.lockbits);
+  for (std::uint32_t i = 0; i < firmware.symbolcount; ++i) std::free(firmware.symbol[i]);
+  std::free(firmware.symbol);
 
   // The UART's bytes come to us, not to simavr's console; no host sleeps while it polls.
   std::uint32_t flags = 0;
@@ -66,7 +74,7 @@ AvrRig::AvrRig(const std::string& elf_path) {
 AvrRig::~AvrRig() {
   if (avr_ != nullptr) {
     avr_terminate(avr_);
-    free(avr_);
+    std::free(avr_);
   }
 }
 
