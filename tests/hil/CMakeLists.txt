@@ -39,7 +39,8 @@ add_executable(magcal_hil_tests hil_test.cpp)
 target_link_libraries(magcal_hil_tests PRIVATE magcal_hil_rig magcal_test_support magcal_protocol
   GTest::gtest_main Threads::Threads magcal_warnings)
 target_compile_definitions(magcal_hil_tests PRIVATE
-  MAGCAL_HIL_FIRMWARE_DIR="${CMAKE_CURRENT_BINARY_DIR}/firmware")
-add_dependencies(magcal_hil_tests hil_firmware)
+  MAGCAL_HIL_FIRMWARE_DIR="${CMAKE_CURRENT_BINARY_DIR}/firmware"
+  MAGCAL_PATH="$<TARGET_FILE:magcal>")
+add_dependencies(magcal_hil_tests hil_firmware magcal)
 gtest_discover_tests(magcal_hil_tests TEST_PREFIX "hil." DISCOVERY_TIMEOUT 30
   PROPERTIES TIMEOUT 300)

@@ -6,9 +6,12 @@
 // Simulated durations are short (the simulator runs the AVR at roughly real speed on one core),
 // and every time below is simulated time from the AVR's clock.
 #include <gtest/gtest.h>
+#include <sys/wait.h>
 
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <fstream>
 #include <functional>
 #include <memory>
 #include <sstream>
@@ -81,6 +84,7 @@ class Bench {
       const auto bytes = rig_.take_uart_bytes();
       if (!bytes.empty()) pty_.write(bytes);
       written_ += bytes.size();
+      capture_.insert(capture_.end(), bytes.begin(), bytes.end());
     }
   }
 
@@ -110,12 +114,15 @@ class Bench {
   }
 
   nlohmann::json counters() const { return daemon_->status()["counters"]; }
+  // Every byte the bridge sent so far.
+  const std::vector<std::uint8_t>& capture() const { return capture_; }
 
  private:
   PtyPair pty_;
   AvrRig rig_;
   std::unique_ptr<DaemonProcess> daemon_;
   std::uint64_t written_ = 0;
+  std::vector<std::uint8_t> capture_;
 };
 
 // The samples magcald should hold: every measurement the firmware read, overflow dropped.
@@ -386,6 +393,27 @@ TEST_P(Faults, NoSensorGivesHeartbeatsAndALateSensorIsPickedUp) {
   EXPECT_TRUE(status["device"]["connected"].get<bool>());
   EXPECT_EQ(status["device"]["sensor"], "none");
   EXPECT_NE(bench.daemon().log_text().find("bridge connected, no sensor"), std::string::npos);
+  // `magcal decode` reads the same heartbeats from a capture of the bridge's bytes.
+  {
+    magcal::testing::TempDir dir("magcal-hil");
+    const auto capture = dir.path() / "capture.bin";
+    std::FILE* out = std::fopen(capture.c_str(), "wb");
+    ASSERT_NE(out, nullptr);
+    std::fwrite(bench.capture().data(), 1, bench.capture().size(), out);
+    std::fclose(out);
+    const std::string command = std::string(MAGCAL_PATH) + " decode --format binary " +
+                                capture.string() + " > " + (dir.path() / "out").string() + " 2> " +
+                                (dir.path() / "err").string();
+    const int exit_status = std::system(command.c_str());
+    ASSERT_TRUE(WIFEXITED(exit_status));
+    EXPECT_EQ(WEXITSTATUS(exit_status), 1);  // `magcal decode`: 1 = no sample in the input
+    std::ifstream err(dir.path() / "err");
+    std::string counters, line;
+    while (std::getline(err, line)) counters += line;
+    EXPECT_NE(counters.find("\"heartbeats\": " + c["heartbeats"].dump()), std::string::npos)
+        << counters;
+    EXPECT_NE(counters.find("\"frames_ok\": 0"), std::string::npos) << counters;
+  }
 
   auto model = make_model(GetParam().chip, bench.rig());
   bench.rig().plug(model.get());  // the sensor is plugged in
