@@ -433,13 +433,20 @@ TEST_P(Faults, AnUnpluggedSensorIsDetectedAgain) {
   bench.rig().unplug(model.get());
   bench.run_until_us(900'000);
   bench.drain();
+  // magcald judges by what each read brings: if the last readings and a heartbeat came in one
+  // read (a slow daemon), the next heartbeat, 250 ms on, settles it. Run on until it has.
+  while (bench.daemon().status()["device"]["sensor"] != "none" &&
+         bench.rig().now_us() < 2'000'000) {
+    bench.run_until_us(bench.rig().now_us() + 50'000);
+    bench.drain();
+  }
   EXPECT_EQ(bench.daemon().status()["device"]["sensor"], "none");
   const std::uint64_t before = bench.counters()["heartbeats"].get<std::uint64_t>();
   EXPECT_GE(before, 1u);
   // The same chip again, power-cycled: a fresh model, configured anew by the firmware.
   auto again = make_model(GetParam().chip, bench.rig());
   bench.rig().plug(again.get());
-  bench.run_until_us(1'400'000);
+  bench.run_until_us(bench.rig().now_us() + 500'000);
   finish(bench, *again);
   bench.drain();
   const auto c = bench.counters();
