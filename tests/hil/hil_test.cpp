@@ -16,7 +16,6 @@
 #include <memory>
 #include <sstream>
 #include <string>
-#include <tuple>
 #include <vector>
 
 #include "avr_rig.hpp"
@@ -44,7 +43,6 @@ std::string firmware(unsigned hmc_hz, unsigned qmc_hz) {
 struct Triple {
   long x, y, z;
   bool operator==(const Triple&) const = default;
-  bool operator<(const Triple& o) const { return std::tie(x, y, z) < std::tie(o.x, o.y, o.z); }
 };
 
 // What a scenario measured, for the assertions and for the log.

@@ -46,7 +46,6 @@ std::uint64_t Hmc5883lModel::now_us() const {
 
 void Hmc5883lModel::begin(bool read) {
   pointer_pending_ = !read;
-  (void)read;
 }
 
 bool Hmc5883lModel::write(std::uint8_t byte) {
