@@ -12,11 +12,12 @@ dir=$(realpath -m "${1:?usage: arm64-sysroot.sh DIR}")
 
 # The :arm64 twins of scripts/install-deps.sh's libraries, plus the C/C++ runtime the tests load
 # under qemu. Eigen, nlohmann-json and Boost's headers are the same on every architecture, but
-# come from here too, so the sysroot alone is what the build sees.
+# come from here too, so the sysroot alone is what the build sees. simavr (and its libelf) because
+# tests/hil is configured in every build.
 packages=(
   libc6 libstdc++6 libc6-dev libstdc++-12-dev
   libboost-dev libboost-system-dev libeigen3-dev nlohmann-json3-dev libcpp-httplib-dev
-  libgtest-dev libgmock-dev
+  libgtest-dev libgmock-dev libsimavr-dev libelf-dev
 )
 stamp="$dir/root/.packages"
 want=$(printf '%s\n' "${packages[@]}")
