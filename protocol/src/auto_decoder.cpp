@@ -6,7 +6,6 @@
 // then motioncal (a fixed "Raw:" prefix), then ascii (the loosest). Text decoders reject any line
 // holding a non-text byte, and every binary frame holds two (the sync 0xA5 0x5A), so a binary
 // stream cannot be taken for text.
-#include <algorithm>
 #include <array>
 
 #include "decoders.hpp"
@@ -42,11 +41,15 @@ class AutoDecoder final : public Decoder {
       if (i < size) chosen_->feed(data + i, size - i, out);
       return;
     }
-    // Still undecided: report what was seen so far (binary's view, plus the text decoders' lines).
+    // Still undecided: report what was seen so far — binary's view of the bytes, and the lines as
+    // the text decoder that understands them best (fewest bad lines) counts them, so MotionCal's
+    // "Uni:" lines count as ignored, as under motioncal, not as ascii's bad lines.
     merged_ = candidates_[0]->counters();
-    merged_.bad_lines =
-        std::max(candidates_[1]->counters().bad_lines, candidates_[2]->counters().bad_lines);
-    merged_.lines_ignored = candidates_[2]->counters().lines_ignored;
+    const DecoderCounters& motioncal = candidates_[1]->counters();
+    const DecoderCounters& ascii = candidates_[2]->counters();
+    const DecoderCounters& lines = motioncal.bad_lines <= ascii.bad_lines ? motioncal : ascii;
+    merged_.bad_lines = lines.bad_lines;
+    merged_.lines_ignored = lines.lines_ignored;
   }
 
   const DecoderCounters& counters() const override {

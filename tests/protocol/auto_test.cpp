@@ -60,6 +60,20 @@ TEST(AutoDecoder, UndecidedUntilASampleArrives) {
   EXPECT_EQ(decoder->counters().bytes_in, noise.size() + line.size());
 }
 
+TEST(AutoDecoder, UndecidedMotionCalUniLinesAreCountedAsIgnoredLikeUnderMotionCal) {
+  const Bytes stream =
+      bytes_of("Uni:1,2,3,4,5,6,7,8,9\r\nUni:0.1,0.2,0.3,4,5,6,7,8,9\r\nUni:1,2,3,4,5,6,7,8,9\r\n");
+  const Decoded motioncal = decode(options_for(Format::motioncal), stream);
+  ASSERT_EQ(motioncal.counters.lines_ignored, 3u);
+  ASSERT_EQ(motioncal.counters.bad_lines, 0u);
+  for (std::size_t chunk : {0u, 1u, 7u}) {
+    const Decoded detected = decode(options_for(Format::automatic), stream, chunk);
+    EXPECT_EQ(detected.format, Format::automatic);  // no Raw: line yet, so still undecided
+    EXPECT_EQ(detected.counters.lines_ignored, 3u);
+    EXPECT_EQ(detected.counters.bad_lines, 0u);
+  }
+}
+
 TEST(FormatNames, RoundTrip) {
   for (Format f : {Format::binary, Format::ascii, Format::motioncal, Format::automatic}) {
     EXPECT_EQ(parse_format(to_string(f)), f);
