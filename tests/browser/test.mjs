@@ -20,6 +20,7 @@ const SIM_RATE_HZ = 200;
 const PART1_CAP = 500;      // ?max_points= for part 1, below the samples collected, so thinning shows
 const PART1_SAMPLES = 900;  // collect at least this many before Stop (4.5 s at 200 Hz)
 const PART2_SAMPLES = 450;  // below the page's default cap (4000): every sample is drawn
+const EARLY_SAMPLES = 40;   // a session this short covers a few regions only (and >= 24 to fit)
 
 function argument(name) {
   const index = process.argv.indexOf(`--${name}`);
@@ -114,6 +115,16 @@ async function startDaemon(name, extraArgs = []) {
 async function apiJson(base, pathname, headers = {}) {
   const response = await fetch(base + pathname, { headers });
   if (!response.ok) throw new Error(`GET ${pathname}: HTTP ${response.status}`);
+  return response.json();
+}
+
+async function apiPost(base, pathname, headers, body) {
+  const response = await fetch(base + pathname, {
+    method: 'POST',
+    headers: { ...headers, 'Content-Type': 'application/json' },
+    body: JSON.stringify(body),
+  });
+  if (!response.ok) throw new Error(`POST ${pathname}: HTTP ${response.status} ${await response.text()}`);
   return response.json();
 }
 
@@ -428,10 +439,20 @@ async function partToken(context) {
   await waitFor('the live stream with the token', async () => (await data(page, '#stream', 'state')) === 'live');
   check(await text(page, '#state') === 'idle', 'with the token the page shows the status');
 
-  // A fit while collecting, early: little coverage, so the verdict comes with its reasons.
+  // An early fit: a session cut at EARLY_SAMPLES by the daemon (a count, not a time, so a loaded
+  // machine cannot let more in), far too little of the sphere, so the verdict comes with reasons.
+  const early = await apiPost(base, '/start', headers, { label: 'browser early', max_samples: EARLY_SAMPLES });
+  check(early.max_samples === EARLY_SAMPLES, `token: an early session limited to ${EARLY_SAMPLES} samples`);
+  await waitFor('the early session to stop', async () => (await text(page, '#state')) === 'stopped');
+  const earlyStatus = await apiJson(base, '/status', headers);
+  check(earlyStatus.session.stop_reason === 'max_samples' && earlyStatus.session.samples === EARLY_SAMPLES,
+        `token: the early session stopped at max_samples (${earlyStatus.session.samples} samples)`);
+  const earlyFit = await fitAndCompare(page, base, headers, 'auto', 'symmetric', 'token, early fit');
+  check(earlyFit.quality.issues.length > 0, `token: the early fit's issues are listed (${earlyFit.quality.issues.length})`);
+
+  // A fit while collecting: the page's Fit works mid-session (its verdict depends on timing).
   const samples = await collectAndStop(page, base, headers, PART2_SAMPLES, 'token', async () => {
-    const early = await fitAndCompare(page, base, headers, 'auto', 'symmetric', 'token, early fit while collecting');
-    check(early.quality.issues.length > 0, `token: the early fit's issues are listed (${early.quality.issues.length})`);
+    await fitAndCompare(page, base, headers, 'auto', 'symmetric', 'token, fit while collecting');
   });
   await fitAndCompare(page, base, headers, 'diagonal', 'symmetric', 'token, after stop');
   await waitFor('the calibrated plots', async () => Number(await data(page, '#cal-3d', 'points')) > 0);
