@@ -9,7 +9,9 @@ add_library(magcald_core STATIC
   src/serial_port.cpp
   src/storage.cpp
   src/utc_time.cpp
+  src/sample_chunks.cpp
   src/session_store.cpp
+  src/state_dir_guard.cpp
   src/device_reader.cpp
   src/sim_bridge.cpp
   src/daemon_service.cpp)

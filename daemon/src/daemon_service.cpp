@@ -156,8 +156,9 @@ json DaemonService::status() {
   const auto& c = device.counters;
   const double uptime =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
+  json store = store_.status_json();  // one snapshot: state and session.state agree
   return {
-      {"state", store_.state()},
+      {"state", std::move(store["state"])},
       {"version", MAGCAL_VERSION},
       {"uptime_s", std::round(uptime * 10) / 10},
       {"device",
@@ -171,7 +172,7 @@ json DaemonService::status() {
         {"stale", device.stale},
         {"reconnects", device.reconnects},
         {"error", device.error ? json(*device.error) : json(nullptr)}}},
-      {"session", store_.current_session_json()},
+      {"session", std::move(store["session"])},
       {"counters",
        {{"bytes_in", c.bytes_in},
         {"frames_ok", c.frames_ok},
@@ -183,8 +184,8 @@ json DaemonService::status() {
         {"bad_lines", c.bad_lines},
         {"sequence_restarts", c.sequence_restarts},
         {"lines_ignored", c.lines_ignored}}},
-      {"storage", store_.storage_json()},
-      {"latest_result", store_.latest_result_summary()},
+      {"storage", std::move(store["storage"])},
+      {"latest_result", std::move(store["latest_result"])},
       {"auth_required", auth_required_},
   };
 }

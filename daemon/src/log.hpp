@@ -9,7 +9,11 @@
 namespace magcal::daemon::log {
 
 void set_level(LogLevel level);
+// Writes one line at `level`; the message is escaped first (see escape()).
 void write(LogLevel level, const std::string& message);
+// The message as one safe line: newline, tab and CR as \n \t \r, a backslash doubled, other
+// control bytes (C0, DEL, C1) and bytes that are not well-formed UTF-8 as \xHH.
+std::string escape(const std::string& text);
 
 inline void error(const std::string& message) {
   write(LogLevel::error, message);

@@ -27,6 +27,7 @@
 #include "serial_port.hpp"
 #include "session_store.hpp"
 #include "sim_bridge.hpp"
+#include "state_dir_guard.hpp"
 
 namespace asio = boost::asio;
 using namespace magcal::daemon;
@@ -132,6 +133,16 @@ int run(const Options& options) {
     }
   }
   log::info(std::string("magcald ") + MAGCAL_VERSION + " starting; state dir " + options.state_dir);
+
+  // Before load(): a second daemon must not rewrite the first one's live session.
+  const StateDirGuard guard(options.state_dir);
+  if (guard.outcome() == StateDirGuard::Outcome::in_use ||
+      guard.outcome() == StateDirGuard::Outcome::refused) {
+    log::error(guard.message());
+    return kExitFailure;
+  }
+  if (guard.outcome() == StateDirGuard::Outcome::unavailable)
+    log::warning("state dir not locked: " + guard.message());
 
   asio::io_context io(1);
   SessionStore store(options.state_dir);

@@ -5,9 +5,11 @@
 #include <algorithm>
 #include <cmath>
 #include <deque>
+#include <tuple>
 
 #include "log.hpp"
 #include "magcal/fit/fit.hpp"
+#include "sample_chunks.hpp"
 #include "storage.hpp"
 #include "utc_time.hpp"
 
@@ -47,14 +49,21 @@ std::optional<SystemClock::time_point> parse_iso8601(const std::string& text) {
   return SystemClock::from_time_t(timegm(&parts));
 }
 
-// Session ids are "YYYYMMDD-HHMMSS-N" (UTC start time, then a counter that only grows).
+// Session ids are "YYYYMMDD-HHMMSS-N" (UTC start time, then a counter that only grows). The
+// counter only keeps ids unique; sessions are ordered by their recorded start time.
+// A number at or above this is not taken for the counter (a planted or hand-made directory
+// name must not push it to wrap); a real rig never starts a trillion sessions.
+constexpr std::uint64_t kCounterCeiling = 1'000'000'000'000;
+
 std::optional<std::uint64_t> session_number(const std::string& id) {
   const auto dash = id.rfind('-');
   if (dash == std::string::npos || dash + 1 >= id.size() || id.size() > 64) return std::nullopt;
   std::uint64_t number = 0;
   for (std::size_t i = dash + 1; i < id.size(); ++i) {
     if (id[i] < '0' || id[i] > '9') return std::nullopt;
-    number = number * 10 + static_cast<std::uint64_t>(id[i] - '0');
+    const auto digit = static_cast<std::uint64_t>(id[i] - '0');
+    if (number > (UINT64_MAX - digit) / 10) return std::nullopt;  // would wrap: not an id of ours
+    number = number * 10 + digit;
   }
   return number;
 }
@@ -76,6 +85,12 @@ std::optional<SystemClock::time_point> modification_time(const fs::path& path) {
   return SystemClock::from_time_t(info.st_mtime);
 }
 
+// A file of session `id` in the state dir, opened without following symlinks below the root.
+storage::StatePath session_file_path(const fs::path& state_dir, const std::string& id,
+                                     const std::string& name) {
+  return {state_dir, fs::path("sessions") / id / name};
+}
+
 double seconds_between(SystemClock::time_point from, SystemClock::time_point to) {
   return std::chrono::duration<double>(to - from).count();
 }
@@ -95,8 +110,8 @@ struct SessionStore::Session {
   std::optional<double> duration_s;
   std::optional<double> auto_stop_coverage;
 
-  std::uint64_t sample_count = 0;        // authoritative (old sessions release their samples)
-  std::vector<Eigen::Vector3d> samples;  // held for the newest session only, counts
+  std::uint64_t sample_count = 0;  // authoritative (old sessions release their samples)
+  SampleChunks samples;            // held for the newest session only, counts
   double rate_hz = 0;
   std::deque<std::pair<Clock::time_point, std::uint64_t>> rate_window;
 
@@ -113,11 +128,17 @@ struct SessionStore::Session {
 
   fs::path directory;
   bool files_ready = false;  // directory, session.json and samples.csv exist
+  bool saved = false;        // session.json on disk says what memory says (else retried on tick)
   storage::SampleLog log;
   bool log_broken = false;  // gave up writing samples.csv (disk broken too long)
 };
 
-SessionStore::SessionStore(fs::path state_dir) : state_dir_(std::move(state_dir)) {}
+SessionStore::SessionStore(fs::path state_dir, std::uint64_t default_max_samples)
+    : state_dir_(std::move(state_dir)), default_max_samples_(default_max_samples) {}
+
+storage::StatePath SessionStore::in_state_dir(const Session& s, const std::string& name) const {
+  return session_file_path(state_dir_, s.id, name);
+}
 SessionStore::~SessionStore() = default;
 
 SessionStore::Session* SessionStore::current_locked() {
@@ -173,22 +194,27 @@ json SessionStore::session_object_locked(const Session& s) const {
   };
 }
 
-void SessionStore::persist_session_locked(Session& s) {
-  if (auto error = storage::make_directory(s.directory)) {
+bool SessionStore::persist_session_locked(Session& s) {
+  s.saved = false;
+  if (auto error = storage::make_directory(in_state_dir(s, ""))) {
     storage_failed_locked(*error);
-    return;
+    return false;
   }
   json saved = session_object_locked(s);
   saved["format_version"] = 1;
-  if (auto error = storage::write_file_atomic(s.directory / "session.json", saved.dump(2) + "\n"))
+  if (auto error =
+          storage::write_file_atomic(in_state_dir(s, "session.json"), saved.dump(2) + "\n")) {
     storage_failed_locked(*error);
+    return false;
+  }
+  s.saved = true;
+  return true;
 }
 
 void SessionStore::ensure_files_locked(Session& s) {
   if (s.files_ready || s.log_broken) return;
-  persist_session_locked(s);
-  if (!fs::exists(s.directory / "session.json")) return;
-  if (auto error = s.log.open(s.directory / "samples.csv")) {
+  if (!persist_session_locked(s)) return;
+  if (auto error = s.log.open(in_state_dir(s, "samples.csv"))) {
     storage_failed_locked(*error);
     return;
   }
@@ -277,6 +303,18 @@ void SessionStore::add_samples(const std::vector<protocol::Sample>& samples,
   std::lock_guard lock(mutex_);
   Session* s = current_locked();
   if (s == nullptr || !s->collecting) return;
+  try {
+    add_samples_locked(*s, samples, now);
+  } catch (const std::exception& error) {
+    // e.g. bad_alloc of a new chunk: the I/O thread goes on collecting; this batch is lost.
+    log::error(std::string("session ") + s->id + ": samples dropped: " + error.what());
+  }
+}
+
+void SessionStore::add_samples_locked(Session& session,
+                                      const std::vector<protocol::Sample>& samples,
+                                      Clock::time_point now) {
+  Session* s = &session;
   for (const auto& sample : samples) {
     if (s->max_samples && s->sample_count >= *s->max_samples) break;
     const Eigen::Vector3d value(sample.x, sample.y, sample.z);
@@ -295,7 +333,20 @@ void SessionStore::add_samples(const std::vector<protocol::Sample>& samples,
 
 void SessionStore::tick(Clock::time_point now) {
   std::lock_guard lock(mutex_);
+  try {
+    tick_locked(now);
+  } catch (const std::exception& error) {
+    // The I/O thread must go on collecting whatever a file call threw.
+    storage_failed_locked(std::string("unexpected: ") + error.what());
+  }
+}
+
+void SessionStore::tick_locked(Clock::time_point now) {
   if (!unsaved_results_.empty()) retry_unsaved_results_locked();
+  // A session.json that failed to write (e.g. the state dir was unreadable) is written again
+  // once the dir takes writes, so a restart does not see a stopped session as collecting.
+  for (auto& old : sessions_)
+    if (!old->saved && !old->collecting && !old->directory.empty()) persist_session_locked(*old);
   Session* s = current_locked();
   if (s == nullptr || !s->collecting) return;
   if (s->duration_s &&
@@ -337,15 +388,19 @@ std::optional<json> SessionStore::start(const StartRequest& request) {
   if (previous != nullptr) {
     // Only the newest session keeps its samples in memory; the older ones are on disk.
     previous->samples.clear();
-    previous->samples.shrink_to_fit();
   }
   auto s = std::make_unique<Session>();
   s->number = next_session_number_++;
   s->started_at = SystemClock::now();
   s->started_steady = Clock::now();
   s->id = format_utc(s->started_at, "%Y%m%d-%H%M%S") + "-" + std::to_string(s->number);
+  while (find_locked(s->id) != nullptr) {  // a dir of that name already exists (made by hand)
+    s->number = next_session_number_++;
+    s->id = format_utc(s->started_at, "%Y%m%d-%H%M%S") + "-" + std::to_string(s->number);
+  }
   s->label = request.label;
-  s->max_samples = request.max_samples;
+  // Memory is the bound: every session has a sample limit, the default unless asked otherwise.
+  s->max_samples = request.max_samples.value_or(default_max_samples_);
   s->duration_s = request.duration_s;
   s->auto_stop_coverage = request.auto_stop_coverage;
   s->collecting = true;
@@ -366,19 +421,29 @@ std::optional<json> SessionStore::stop() {
 }
 
 std::optional<FitSnapshot> SessionStore::snapshot() {
-  std::lock_guard lock(mutex_);
-  Session* s = current_locked();
-  if (s == nullptr) return std::nullopt;
-  return FitSnapshot{s->id, s->samples};
+  return copy_samples(0, SIZE_MAX);
+}
+
+std::optional<FitSnapshot> SessionStore::copy_samples(std::size_t from, std::size_t to) {
+  std::string id;
+  SampleChunks::View view;
+  {
+    std::lock_guard lock(mutex_);
+    const Session* s = current_locked();
+    if (s == nullptr) return std::nullopt;
+    id = s->id;
+    view = s->samples.view(from, to);  // chunk pointers only: the copy is made unlocked
+  }
+  return FitSnapshot{std::move(id), view.copy()};
 }
 
 bool SessionStore::write_result_files_locked(Session& s, const json& session_file) {
-  if (auto error = storage::make_directory(s.directory)) {
+  if (auto error = storage::make_directory(in_state_dir(s, ""))) {
     storage_failed_locked(*error);
     return false;
   }
   if (auto error =
-          storage::write_file_atomic(s.directory / "result.json", session_file.dump(2) + "\n")) {
+          storage::write_file_atomic(in_state_dir(s, "result.json"), session_file.dump(2) + "\n")) {
     storage_failed_locked(*error);
     return false;
   }
@@ -388,7 +453,7 @@ bool SessionStore::write_result_files_locked(Session& s, const json& session_fil
     json latest = session_file;
     latest["session_id"] = s.id;
     if (auto error =
-            storage::write_file_atomic(state_dir_ / "latest_result.json", latest.dump(2) + "\n")) {
+            storage::write_file_atomic({state_dir_, "latest_result.json"}, latest.dump(2) + "\n")) {
       storage_failed_locked(*error);
       return false;
     }
@@ -432,11 +497,22 @@ std::uint64_t SessionStore::store_result(const std::string& session_id, const js
   return seq;
 }
 
+std::string SessionStore::state_locked() const {
+  if (sessions_.empty()) return "idle";
+  return sessions_.back()->collecting ? "collecting" : "stopped";
+}
+
 std::string SessionStore::state() {
   std::lock_guard lock(mutex_);
-  const Session* s = current_locked();
-  if (s == nullptr) return "idle";
-  return s->collecting ? "collecting" : "stopped";
+  return state_locked();
+}
+
+json SessionStore::status_json() {
+  std::lock_guard lock(mutex_);
+  return {{"state", state_locked()},
+          {"session", sessions_.empty() ? json(nullptr) : session_object_locked(*sessions_.back())},
+          {"storage", storage_json_locked()},
+          {"latest_result", latest_result_summary_locked()}};
 }
 
 json SessionStore::current_session_json() {
@@ -476,6 +552,10 @@ std::optional<json> SessionStore::session_result(const std::string& id) {
 
 json SessionStore::latest_result_summary() {
   std::lock_guard lock(mutex_);
+  return latest_result_summary_locked();
+}
+
+json SessionStore::latest_result_summary_locked() const {
   if (!latest_) return nullptr;
   return {{"session_id", latest_->session_id},
           {"fitted_at", latest_->fitted_at},
@@ -485,6 +565,10 @@ json SessionStore::latest_result_summary() {
 
 json SessionStore::storage_json() {
   std::lock_guard lock(mutex_);
+  return storage_json_locked();
+}
+
+json SessionStore::storage_json_locked() const {
   return {{"ok", storage_ok_},
           {"state_dir", state_dir_.string()},
           {"error", storage_error_ ? json(*storage_error_) : json(nullptr)},
@@ -548,6 +632,7 @@ void SessionStore::load_session_locked(const fs::path& directory) {
   s->number = *number;
   s->directory = directory;
   s->started_at = *id_time;
+  s->saved = true;              // as found on disk; a recovery below rewrites it
   bool needs_recovery = false;  // the session was collecting, or its session.json is unusable
 
   const fs::path session_file = directory / "session.json";
@@ -606,26 +691,33 @@ void SessionStore::load_session_locked(const fs::path& directory) {
       set_aside_.push_back(moved ? moved->string() : result_file.string());
     }
   }
-  next_session_number_ = std::max(next_session_number_, s->number + 1);
+  if (s->number < kCounterCeiling)
+    next_session_number_ = std::max(next_session_number_, s->number + 1);
   sessions_.push_back(std::move(s));
 }
 
 void SessionStore::load() {
   std::lock_guard lock(mutex_);
   const fs::path sessions_dir = state_dir_ / "sessions";
-  if (auto error = storage::make_directory(sessions_dir)) {
+  if (auto error = storage::make_directory({state_dir_, "sessions"})) {
     storage_failed_locked(*error);
     return;
   }
   std::error_code error;
-  for (const auto& entry : fs::directory_iterator(sessions_dir, error)) {
-    const std::string name = entry.path().filename().string();
-    if (!entry.is_directory() || name.find(".corrupt-") != std::string::npos) continue;
-    load_session_locked(entry.path());
+  // error_code overloads throughout, increment included: a dir that turns unreadable mid-listing
+  // is an error to report, not an exception.
+  for (fs::directory_iterator it(sessions_dir, error), end; !error && it != end;
+       it.increment(error)) {
+    const std::string name = it->path().filename().string();
+    std::error_code type_error;
+    if (!it->is_directory(type_error) || name.find(".corrupt-") != std::string::npos) continue;
+    load_session_locked(it->path());
   }
   if (error) storage_failed_locked("cannot list " + sessions_dir.string() + ": " + error.message());
-  std::sort(sessions_.begin(), sessions_.end(),
-            [](const auto& a, const auto& b) { return a->number < b->number; });
+  // Oldest first by the recorded start (the id's counter breaks ties within one second).
+  std::sort(sessions_.begin(), sessions_.end(), [](const auto& a, const auto& b) {
+    return std::tie(a->started_at, a->number) < std::tie(b->started_at, b->number);
+  });
 
   for (std::size_t index = 0; index < sessions_.size(); ++index) {
     Session& s = *sessions_[index];
@@ -633,7 +725,9 @@ void SessionStore::load() {
     if (!newest && !s.collecting) continue;  // older stopped sessions: metadata is enough
     const fs::path samples_file = s.directory / "samples.csv";
     storage::LoadedSamples loaded = storage::read_samples_csv(samples_file);
-    if (loaded.error && fs::exists(samples_file)) {
+    std::error_code missing;
+    if (loaded.error &&
+        fs::symlink_status(samples_file, missing).type() != fs::file_type::not_found && !missing) {
       // Unreadable (e.g. not a regular file): set it aside like any damaged file.
       const auto moved = storage::set_aside(samples_file);
       log::warning("state dir: " + *loaded.error + "; set aside as " +
@@ -642,6 +736,10 @@ void SessionStore::load() {
     }
     if (loaded.torn_lines > 0) {
       torn_lines_dropped_ += loaded.torn_lines;
+      // Cut from the file too, or every restart would count it again.
+      if (auto cut_error =
+              storage::truncate_file(in_state_dir(s, "samples.csv"), loaded.complete_bytes))
+        storage_failed_locked(*cut_error);
       log::notice("state dir: " + samples_file.string() +
                   ": dropped an unterminated last line (the daemon was stopped mid-write)");
     }
@@ -650,7 +748,7 @@ void SessionStore::load() {
       const auto moved = storage::set_aside(samples_file);
       std::string rewritten = storage::kSamplesHeader;
       for (const auto& sample : loaded.samples) storage::append_sample_line(rewritten, sample);
-      if (auto write_error = storage::write_file_atomic(samples_file, rewritten))
+      if (auto write_error = storage::write_file_atomic(in_state_dir(s, "samples.csv"), rewritten))
         storage_failed_locked(*write_error);
       log::warning("state dir: " + samples_file.string() + " had " +
                    std::to_string(loaded.bad_lines) + " malformed lines; original set aside as " +
@@ -658,7 +756,7 @@ void SessionStore::load() {
       set_aside_.push_back(moved ? moved->string() : samples_file.string());
     }
     s.sample_count = loaded.samples.size();
-    s.samples = std::move(loaded.samples);
+    s.samples.assign(loaded.samples);
     if (s.collecting) {
       // It was collecting when the daemon died: what reached the disk is the session.
       s.collecting = false;
@@ -678,7 +776,6 @@ void SessionStore::load() {
     }
     if (!newest) {
       s.samples.clear();
-      s.samples.shrink_to_fit();
     }
   }
 

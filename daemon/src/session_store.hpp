@@ -26,6 +26,8 @@
 #include <nlohmann/json.hpp>
 
 #include "magcal/protocol/decoder.hpp"
+#include "sample_chunks.hpp"
+#include "storage.hpp"
 
 namespace magcal::daemon {
 
@@ -57,7 +59,12 @@ class SessionStore {
  public:
   using Clock = std::chrono::steady_clock;
 
-  explicit SessionStore(std::filesystem::path state_dir);
+  // A session started without max_samples stops there, stop_reason "max_samples": at ~26 B a
+  // sample in memory, 5 M samples are ~130 MB (7 h at 200 Hz, 28 h at 50 Hz).
+  static constexpr std::uint64_t kDefaultMaxSamples = 5'000'000;
+
+  explicit SessionStore(std::filesystem::path state_dir,
+                        std::uint64_t default_max_samples = kDefaultMaxSamples);
   ~SessionStore();
   SessionStore(const SessionStore&) = delete;
   SessionStore& operator=(const SessionStore&) = delete;
@@ -82,6 +89,9 @@ class SessionStore {
   std::optional<nlohmann::json> stop();
   // The samples of the current (collecting, else latest) session; nullopt when there is none.
   std::optional<FitSnapshot> snapshot();
+  // Its samples [from, to) (clamped to what it holds). Holds the lock only to take the chunk
+  // pointers; the copy is made after, so a long copy does not block the I/O thread or /status.
+  std::optional<FitSnapshot> copy_samples(std::size_t from, std::size_t to);
   // Stores a fit of `session_id`'s samples; returns its result_seq (0 if the session is gone).
   std::uint64_t store_result(const std::string& session_id, const nlohmann::json& result,
                              const std::string& verdict);
@@ -94,15 +104,27 @@ class SessionStore {
   std::optional<nlohmann::json> session_result(const std::string& id);  // the result JSON
   nlohmann::json latest_result_summary();  // /status latest_result, null before any fit
   nlohmann::json storage_json();           // /status storage
+  // /status's store part, {state, session, storage, latest_result}, from one look at the store
+  // (one lock), so `state` and `session.state` always agree.
+  nlohmann::json status_json();
   StoreFigures figures();
 
  private:
   struct Session;
+  // `name` in the session's directory (name "" for the directory itself).
+  storage::StatePath in_state_dir(const Session& session, const std::string& name) const;
   Session* current_locked();
   Session* find_locked(const std::string& id);
   void stop_locked(Session& session, const std::string& reason);
   nlohmann::json session_object_locked(const Session& session) const;
-  void persist_session_locked(Session& session);
+  nlohmann::json storage_json_locked() const;
+  nlohmann::json latest_result_summary_locked() const;
+  std::string state_locked() const;
+  // Writes session.json; false (and storage reported failed) when it could not.
+  bool persist_session_locked(Session& session);
+  void tick_locked(Clock::time_point now);
+  void add_samples_locked(Session& session, const std::vector<protocol::Sample>& samples,
+                          Clock::time_point now);
   void ensure_files_locked(Session& session);
   void flush_locked(Session& session);
   void refresh_coverage_locked(Session& session);
@@ -114,6 +136,7 @@ class SessionStore {
   void retry_unsaved_results_locked();
 
   const std::filesystem::path state_dir_;
+  const std::uint64_t default_max_samples_;
   std::mutex mutex_;
   std::vector<std::unique_ptr<Session>> sessions_;  // oldest first
   std::uint64_t next_session_number_ = 1;

@@ -8,10 +8,13 @@
 #include <charconv>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
+#include <ctime>
 #include <fstream>
 #include <sstream>
 #include <system_error>
+#include <utility>
 
 #include "utc_time.hpp"
 
@@ -20,6 +23,30 @@ namespace magcal::daemon::storage {
 namespace fs = std::filesystem;
 
 namespace {
+
+// MAGCAL_SYNC_DELAY_MS: every fsync/fdatasync first sleeps this long, a stand-in for a slow
+// disk (the test machines have neither dm-delay nor a FUSE file system) for measuring what a
+// slow sync holds up (scripts/status_latency.py). Unset, it costs one branch.
+void slow_disk_delay() {
+  static const long delay_ms = [] {
+    const char* text = std::getenv("MAGCAL_SYNC_DELAY_MS");
+    return text != nullptr ? std::strtol(text, nullptr, 10) : 0L;
+  }();
+  if (delay_ms <= 0) return;
+  struct timespec pause = {delay_ms / 1000, (delay_ms % 1000) * 1'000'000};
+  while (::nanosleep(&pause, &pause) != 0 && errno == EINTR) {
+  }
+}
+
+int sync_fd(int fd) {
+  slow_disk_delay();
+  return ::fsync(fd);
+}
+
+int datasync_fd(int fd) {
+  slow_disk_delay();
+  return ::fdatasync(fd);
+}
 
 std::string errno_message(const std::string& what, int error_number) {
   return what + ": " + std::strerror(error_number);
@@ -42,54 +69,126 @@ std::optional<std::string> write_all(int fd, const char* data, std::size_t size,
   return std::nullopt;
 }
 
+// An owned file descriptor.
+class Fd {
+ public:
+  explicit Fd(int fd = -1) : fd_(fd) {}
+  ~Fd() {
+    if (fd_ >= 0) ::close(fd_);
+  }
+  Fd(Fd&& other) noexcept : fd_(std::exchange(other.fd_, -1)) {}
+  Fd& operator=(Fd&& other) noexcept {
+    if (this != &other) {
+      if (fd_ >= 0) ::close(fd_);
+      fd_ = std::exchange(other.fd_, -1);
+    }
+    return *this;
+  }
+  int get() const { return fd_; }
+  int release() { return std::exchange(fd_, -1); }
+
+ private:
+  int fd_;
+};
+
+// The message for a failed openat of `name` in `dir_fd` (full path `shown`): a symlink is named
+// as such, since that is what someone planted.
+std::string open_error(int dir_fd, const std::string& name, const fs::path& shown, int error) {
+  struct stat info {};
+  if ((error == ELOOP || error == ENOTDIR || error == EEXIST) &&
+      ::fstatat(dir_fd, name.c_str(), &info, AT_SYMLINK_NOFOLLOW) == 0 && S_ISLNK(info.st_mode))
+    return "refusing to follow the symlink " + shown.string();
+  return errno_message("cannot open " + shown.string(), error);
+}
+
+// Opens the directory `path.root / path.relative` (create: making what is missing). The root is
+// opened as given; every component below it with O_NOFOLLOW.
+std::optional<std::string> open_directory(const StatePath& path, bool create, Fd& out) {
+  if (create) {
+    std::error_code error;
+    if (!fs::is_directory(path.root, error)) {
+      fs::create_directories(path.root, error);
+      if (error) return "cannot create directory " + path.root.string() + ": " + error.message();
+    }
+  }
+  Fd dir(::open(path.root.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC));
+  if (dir.get() < 0) return errno_message("cannot open directory " + path.root.string(), errno);
+  fs::path shown = path.root;
+  for (const auto& component : path.relative) {
+    const std::string name = component.string();
+    if (name.empty() || name == ".") continue;
+    shown /= component;
+    bool made = false;
+    if (create && ::mkdirat(dir.get(), name.c_str(), 0755) == 0)
+      made = true;
+    else if (create && errno != EEXIST)
+      return errno_message("cannot create directory " + shown.string(), errno);
+    Fd next(::openat(dir.get(), name.c_str(), O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC));
+    if (next.get() < 0) return open_error(dir.get(), name, shown, errno);
+    // A new directory survives a crash only once its parent's entry is on disk.
+    if (made && sync_fd(dir.get()) != 0) return errno_message("fsync " + shown.string(), errno);
+    dir = std::move(next);
+  }
+  out = std::move(dir);
+  return std::nullopt;
+}
+
+// The directory holding `path`'s file, opened as above, and the file's name.
+std::optional<std::string> open_parent(const StatePath& path, Fd& dir, std::string& name) {
+  name = path.relative.filename().string();
+  return open_directory(StatePath(path.root, path.relative.parent_path()), false, dir);
+}
+
 std::optional<std::string> fsync_directory(const fs::path& directory) {
   const int fd = ::open(directory.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (fd < 0) return errno_message("cannot open directory " + directory.string(), errno);
   std::optional<std::string> error;
-  if (::fsync(fd) != 0) error = errno_message("fsync " + directory.string(), errno);
+  if (sync_fd(fd) != 0) error = errno_message("fsync " + directory.string(), errno);
   ::close(fd);
   return error;
 }
 
 }  // namespace
 
-std::optional<std::string> write_file_atomic(const fs::path& path, const std::string& content) {
-  const fs::path temp = path.string() + ".tmp";
-  const int fd = ::open(temp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) return errno_message("cannot create " + temp.string(), errno);
-  if (auto error = write_all(fd, content.data(), content.size())) {
-    ::close(fd);
-    ::unlink(temp.c_str());
-    return "cannot write " + temp.string() + ": " + *error;
+std::optional<std::string> write_file_atomic(const StatePath& path, const std::string& content) {
+  Fd dir;
+  std::string name;
+  if (auto error = open_parent(path, dir, name)) return error;
+  const std::string temp = name + ".tmp";
+  const fs::path shown = path.full().string() + ".tmp";
+  Fd file(::openat(dir.get(), temp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_NOFOLLOW | O_CLOEXEC,
+                   0644));
+  if (file.get() < 0) return open_error(dir.get(), temp, shown, errno);
+  if (auto error = write_all(file.get(), content.data(), content.size())) {
+    ::unlinkat(dir.get(), temp.c_str(), 0);
+    return "cannot write " + shown.string() + ": " + *error;
   }
-  if (::fsync(fd) != 0) {
+  if (sync_fd(file.get()) != 0) {
     const int error = errno;
-    ::close(fd);
-    ::unlink(temp.c_str());
-    return errno_message("fsync " + temp.string(), error);
+    ::unlinkat(dir.get(), temp.c_str(), 0);
+    return errno_message("fsync " + shown.string(), error);
   }
-  ::close(fd);
-  if (::rename(temp.c_str(), path.c_str()) != 0) {
+  // renameat replaces a symlink at `name` itself, never what it points to.
+  if (::renameat(dir.get(), temp.c_str(), dir.get(), name.c_str()) != 0) {
     const int error = errno;
-    ::unlink(temp.c_str());
-    return errno_message("cannot rename " + temp.string(), error);
+    ::unlinkat(dir.get(), temp.c_str(), 0);
+    return errno_message("cannot rename " + shown.string(), error);
   }
-  return fsync_directory(path.parent_path());
+  if (sync_fd(dir.get()) != 0)
+    return errno_message("fsync " + path.full().parent_path().string(), errno);
+  return std::nullopt;
 }
 
-std::optional<std::string> make_directory(const fs::path& path) {
-  std::error_code error;
-  if (fs::is_directory(path, error)) return std::nullopt;
-  fs::create_directories(path, error);
-  if (error) return "cannot create directory " + path.string() + ": " + error.message();
-  return fsync_directory(path.parent_path());
+std::optional<std::string> make_directory(const StatePath& path) {
+  Fd dir;
+  return open_directory(path, true, dir);
 }
 
 std::optional<fs::path> set_aside(const fs::path& path) {
   const std::string stamp = format_utc(std::chrono::system_clock::now(), "%Y%m%dT%H%M%SZ");
   const fs::path target = path.string() + ".corrupt-" + stamp;
   std::error_code error;
-  fs::rename(path, target, error);
+  fs::rename(path, target, error);  // rename(2) moves a symlink itself, never its target
   if (error) return std::nullopt;
   fsync_directory(path.parent_path());
   return target;
@@ -111,18 +210,24 @@ SampleLog::~SampleLog() {
   close();
 }
 
-std::optional<std::string> SampleLog::open(const fs::path& path) {
+std::optional<std::string> SampleLog::open(const StatePath& path) {
   close();
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
-  if (fd < 0) return errno_message("cannot open " + path.string(), errno);
+  Fd dir;
+  std::string name;
+  if (auto error = open_parent(path, dir, name)) return error;
+  Fd file(::openat(dir.get(), name.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_NOFOLLOW | O_CLOEXEC,
+                   0644));
+  if (file.get() < 0) return open_error(dir.get(), name, path.full(), errno);
   struct stat info {};
-  if (::fstat(fd, &info) == 0 && info.st_size == 0) {
-    if (auto error = write_all(fd, kSamplesHeader, std::strlen(kSamplesHeader))) {
-      ::close(fd);
-      return "cannot write " + path.string() + ": " + *error;
-    }
+  if (::fstat(file.get(), &info) != 0)
+    return errno_message("cannot stat " + path.full().string(), errno);
+  if (!S_ISREG(info.st_mode))
+    return "refusing to append to " + path.full().string() + ": not a regular file";
+  if (info.st_size == 0) {
+    if (auto error = write_all(file.get(), kSamplesHeader, std::strlen(kSamplesHeader)))
+      return "cannot write " + path.full().string() + ": " + *error;
   }
-  fd_ = fd;
+  fd_ = file.release();
   return std::nullopt;
 }
 
@@ -133,7 +238,7 @@ std::optional<std::string> SampleLog::flush() {
   auto error = write_all(fd_, pending_.data(), pending_.size(), &written);
   pending_.erase(0, written);  // a partial write is a contiguous prefix: keep only the rest
   if (error) return "cannot write samples: " + *error;
-  if (::fdatasync(fd_) != 0) return errno_message("fdatasync samples", errno);
+  if (datasync_fd(fd_) != 0) return errno_message("fdatasync samples", errno);
   return std::nullopt;
 }
 
@@ -189,8 +294,22 @@ LoadedSamples read_samples_csv(const fs::path& path) {
         ++loaded.bad_lines;
     }
     cursor = newline + 1;
+    loaded.complete_bytes = static_cast<std::size_t>(cursor - text->data());
   }
   return loaded;
+}
+
+std::optional<std::string> truncate_file(const StatePath& path, std::size_t size) {
+  Fd dir;
+  std::string name;
+  if (auto error = open_parent(path, dir, name)) return error;
+  Fd file(::openat(dir.get(), name.c_str(), O_WRONLY | O_NOFOLLOW | O_CLOEXEC));
+  if (file.get() < 0) return open_error(dir.get(), name, path.full(), errno);
+  if (::ftruncate(file.get(), static_cast<off_t>(size)) != 0)
+    return errno_message("cannot truncate " + path.full().string(), errno);
+  if (datasync_fd(file.get()) != 0)
+    return errno_message("fdatasync " + path.full().string(), errno);
+  return std::nullopt;
 }
 
 std::optional<std::string> read_small_file(const fs::path& path) {

@@ -1,6 +1,12 @@
 // File primitives of the state dir: atomic replacement of small files, an append-only sample
 // log flushed to disk in batches, a tolerant reader for it, and setting damaged files aside.
 // Errors are values (a message), never exceptions: a full disk must not stop collection.
+//
+// Writes never follow a symlink inside the state dir: every file is opened relative to a
+// directory fd (openat/mkdirat/renameat), each component below the root with O_NOFOLLOW, so a
+// symlink planted as "session.json.tmp" or "samples.csv" is refused and reported, never
+// written through. The root itself may be a symlink (systemd's StateDirectory= with
+// DynamicUser= makes /var/lib/<name> one): that is the operator's choice.
 #pragma once
 
 #include <cstddef>
@@ -13,14 +19,25 @@
 
 namespace magcal::daemon::storage {
 
+// A place in the state dir: `relative` (no symlinks allowed on its way) beneath `root`.
+struct StatePath {
+  std::filesystem::path root;
+  std::filesystem::path relative;
+  StatePath(std::filesystem::path root_dir, std::filesystem::path below)
+      : root(std::move(root_dir)), relative(std::move(below)) {}
+  // A file right in `directory` (the directory taken as the root).
+  StatePath(const std::filesystem::path& file)  // NOLINT: implicit on purpose
+      : root(file.parent_path()), relative(file.filename()) {}
+  std::filesystem::path full() const { return root / relative; }
+};
+
 // Writes `content` to a temp file next to `path`, fsyncs it, renames it over `path` and fsyncs
 // the directory, so a crash leaves either the old or the new file, never a mix.
 // Returns an error message, or nullopt on success.
-std::optional<std::string> write_file_atomic(const std::filesystem::path& path,
-                                             const std::string& content);
+std::optional<std::string> write_file_atomic(const StatePath& path, const std::string& content);
 
-// mkdir -p, then fsync of the parent so the new directory survives a crash.
-std::optional<std::string> make_directory(const std::filesystem::path& path);
+// mkdir -p (the root as well), then fsync of each new directory's parent so it survives a crash.
+std::optional<std::string> make_directory(const StatePath& path);
 
 // Renames a damaged file or directory to "<name>.corrupt-<UTC time>"; returns the new path.
 std::optional<std::filesystem::path> set_aside(const std::filesystem::path& path);
@@ -39,7 +56,7 @@ class SampleLog {
   SampleLog& operator=(const SampleLog&) = delete;
 
   // Creates the file with its header (or appends to an existing one).
-  std::optional<std::string> open(const std::filesystem::path& path);
+  std::optional<std::string> open(const StatePath& path);
   bool is_open() const { return fd_ >= 0; }
   void append(const Eigen::Vector3d& sample) { append_sample_line(pending_, sample); }
   // write() what is pending and fdatasync(); error message on failure (pending kept).
@@ -58,10 +75,14 @@ struct LoadedSamples {
   std::vector<Eigen::Vector3d> samples;
   std::size_t torn_lines = 0;  // an unterminated last line (the process died mid-write): dropped
   std::size_t bad_lines = 0;   // malformed complete lines: dropped (the file is damaged)
+  std::size_t complete_bytes = 0;    // length of the file up to its last newline
   std::optional<std::string> error;  // the file could not be read at all
 };
 
 LoadedSamples read_samples_csv(const std::filesystem::path& path);
+
+// Cuts `path` to `size` bytes (an unterminated last line off, so no restart counts it again).
+std::optional<std::string> truncate_file(const StatePath& path, std::size_t size);
 
 // Reads a whole small file; nullopt if it cannot be read.
 std::optional<std::string> read_small_file(const std::filesystem::path& path);

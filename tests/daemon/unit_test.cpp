@@ -8,7 +8,9 @@
 #include <fstream>
 #include <thread>
 
+#include "log.hpp"
 #include "options.hpp"
+#include "sample_chunks.hpp"
 #include "session_store.hpp"
 #include "storage.hpp"
 #include "utc_time.hpp"
@@ -297,4 +299,160 @@ TEST(SessionStore, ConcurrentStartStopLeavesAtMostOneCollectingAndLosesNoSample)
   EXPECT_EQ(collecting, 0);
   EXPECT_EQ(store.figures().samples_total, stored);
   EXPECT_LE(stored, fed.load());
+}
+
+TEST(Storage, TornLastLineIsCutFromTheFileSoARestartDoesNotCountItAgain) {
+  TempDir dir;
+  std::string id;
+  {
+    SessionStore store(dir.path);
+    store.load();
+    id = (*store.start({}))["id"];
+    store.add_samples(ring(40), SessionStore::Clock::now());
+    store.flush();
+  }
+  const fs::path samples = dir.path / "sessions" / id / "samples.csv";
+  const std::string complete = read_text(samples);
+  std::ofstream(samples, std::ios::app) << "12.5,-3";
+  {
+    SessionStore reloaded(dir.path);
+    reloaded.load();
+    EXPECT_EQ(reloaded.storage_json()["torn_lines_dropped"], 1);
+    EXPECT_EQ(reloaded.current_session_json()["samples"], 40);
+  }
+  EXPECT_EQ(read_text(samples), complete);
+  SessionStore again(dir.path);
+  again.load();
+  EXPECT_EQ(again.storage_json()["torn_lines_dropped"], 0);
+  EXPECT_EQ(again.current_session_json()["samples"], 40);
+}
+
+TEST(SessionStore, StatusStateAndSessionStateAlwaysAgree) {
+  TempDir dir;
+  SessionStore store(dir.path);
+  store.load();
+  std::atomic<bool> done{false};
+  std::thread toggler([&] {
+    while (!done) {
+      store.start({});
+      store.stop();
+    }
+  });
+  int disagreements = 0;
+  for (int i = 0; i < 2000; ++i) {
+    const auto status = store.status_json();
+    if (status["session"].is_object() && status["session"]["state"] != status["state"])
+      ++disagreements;
+  }
+  done = true;
+  toggler.join();
+  EXPECT_EQ(disagreements, 0);
+}
+
+// A session dir whose counter is near 2^64 (made by hand, or planted) must neither wrap the
+// counter nor make an older session count as the newest after a restart.
+TEST(SessionStore, SessionsAreOrderedByTheirStartNotByAWrappingCounter) {
+  TempDir dir;
+  const std::string planted = "20200101-000000-18446744073709551614";
+  fs::create_directories(dir.path / "sessions" / planted);
+  write_text(dir.path / "sessions" / planted / "session.json",
+             nlohmann::json{{"id", planted},
+                            {"state", "stopped"},
+                            {"started_at", "2020-01-01T00:00:00Z"},
+                            {"stop_reason", "requested"},
+                            {"samples", 0}}
+                 .dump());
+  std::vector<std::string> ids;
+  {
+    SessionStore store(dir.path);
+    store.load();
+    for (int i = 0; i < 3; ++i) {
+      ids.push_back((*store.start({}))["id"]);
+      store.stop();
+    }
+  }
+  for (const auto& id : ids) {
+    const auto number = std::stoull(id.substr(id.rfind('-') + 1));
+    EXPECT_GE(number, 1u) << id;
+    EXPECT_LT(number, 100u) << id << ": the counter followed the planted number";
+  }
+  SessionStore reloaded(dir.path);
+  reloaded.load();
+  EXPECT_EQ(reloaded.current_session_json()["id"], ids.back());
+  const auto sessions = reloaded.sessions_json()["sessions"];
+  ASSERT_EQ(sessions.size(), 4u);
+  EXPECT_EQ(sessions[0]["id"], ids[2]);
+  EXPECT_EQ(sessions[1]["id"], ids[1]);
+  EXPECT_EQ(sessions[2]["id"], ids[0]);
+  EXPECT_EQ(sessions[3]["id"], planted);
+  const auto next = reloaded.start({});
+  ASSERT_TRUE(next);
+  EXPECT_EQ((*next)["id"].get<std::string>().substr((*next)["id"].get<std::string>().rfind('-')),
+            "-4");
+}
+
+TEST(Log, EscapeMakesOneSafeLineAndKeepsUtf8Text) {
+  EXPECT_EQ(log::escape("plain text 1.5 uT"), "plain text 1.5 uT");
+  EXPECT_EQ(log::escape("a\nb\r\tc"), "a\\nb\\r\\tc");
+  EXPECT_EQ(log::escape(std::string("nul\0esc\x1b[0m", 11)), "nul\\x00esc\\x1b[0m");
+  EXPECT_EQ(log::escape("back\\slash"), "back\\\\slash");
+  EXPECT_EQ(log::escape("caf\xc3\xa9 \xe2\x9c\x93"), "caf\xc3\xa9 \xe2\x9c\x93");  // é ✓ kept
+  EXPECT_EQ(log::escape("csi\xc2\x9b"), "csi\\xc2\\x9b");                          // U+009B
+  EXPECT_EQ(log::escape("bad\xff\xc3"), "bad\\xff\\xc3");  // not UTF-8, truncated sequence
+  EXPECT_EQ(log::escape("\x7f"), "\\x7f");
+}
+
+TEST(SampleChunks, ViewsCopyAcrossChunkBoundsAndOutliveGrowthAndClear) {
+  constexpr std::size_t kChunk = SampleChunks::kChunkSamples;
+  SampleChunks chunks;
+  const auto value = [](std::size_t i) {
+    return Eigen::Vector3d(static_cast<double>(i), -static_cast<double>(i), 0.5);
+  };
+  for (std::size_t i = 0; i < 2 * kChunk + 5; ++i) chunks.push_back(value(i));
+  ASSERT_EQ(chunks.size(), 2 * kChunk + 5);
+  EXPECT_EQ(chunks[kChunk + 1], value(kChunk + 1));
+  const auto view = chunks.view(kChunk - 2, 2 * kChunk + 3);
+  for (std::size_t i = 2 * kChunk + 5; i < 3 * kChunk + 1; ++i) chunks.push_back(value(i));
+  chunks.clear();  // the view keeps its chunks
+  const auto copy = view.copy();
+  ASSERT_EQ(copy.size(), kChunk + 5);
+  for (std::size_t k = 0; k < copy.size(); ++k) ASSERT_EQ(copy[k], value(kChunk - 2 + k)) << k;
+  EXPECT_EQ(chunks.view(0, 10).size(), 0u);
+  chunks.push_back(value(7));
+  EXPECT_EQ(chunks.view(0, SIZE_MAX).copy(), std::vector<Eigen::Vector3d>{value(7)});
+  EXPECT_EQ(chunks.view(5, 3).size(), 0u);
+}
+
+TEST(SessionStore, ASessionWithoutMaxSamplesStopsAtTheDefaultLimit) {
+  TempDir dir;
+  {
+    SessionStore store(dir.path);
+    store.load();
+    const auto session = store.start({});
+    ASSERT_TRUE(session);
+    EXPECT_EQ((*session)["max_samples"], 5'000'000) << "the documented default";
+    EXPECT_EQ(SessionStore::kDefaultMaxSamples, 5'000'000u);
+    store.stop();
+  }
+  SessionStore store(dir.path, /*default_max_samples=*/300);
+  store.load();
+  ASSERT_TRUE(store.start({}));
+  store.add_samples(ring(200), SessionStore::Clock::now());
+  store.add_samples(ring(200), SessionStore::Clock::now());
+  const auto session = store.current_session_json();
+  EXPECT_EQ(session["state"], "stopped");
+  EXPECT_EQ(session["stop_reason"], "max_samples");
+  EXPECT_EQ(session["samples"], 300);
+  EXPECT_EQ(session["max_samples"], 300);
+  const auto range = store.copy_samples(100, 150);
+  ASSERT_TRUE(range);
+  ASSERT_EQ(range->samples.size(), 50u);
+  const auto all = store.snapshot();
+  EXPECT_EQ(range->samples[0], all->samples[100]);
+  // An explicit max_samples above the default is honoured.
+  StartRequest larger;
+  larger.max_samples = 500;
+  ASSERT_TRUE(store.start(larger));
+  store.add_samples(ring(400), SessionStore::Clock::now());
+  EXPECT_EQ(store.current_session_json()["state"], "collecting");
 }

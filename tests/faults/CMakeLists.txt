@@ -11,9 +11,19 @@ endfunction()
 
 # A few seconds each.
 magcal_fault_test(magcal_fault_tests
-  device_faults_test.cpp corrupt_state_test.cpp storage_faults_test.cpp)
+  device_faults_test.cpp corrupt_state_test.cpp storage_faults_test.cpp
+  hostile_state_test.cpp)
 gtest_discover_tests(magcal_fault_tests DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 # 100 replugs and 20 kill -9 rounds: 15-60 s each.
 magcal_fault_test(magcal_fault_slow_tests replug_test.cpp kill9_test.cpp)
 gtest_discover_tests(magcal_fault_slow_tests DISCOVERY_TIMEOUT 30
   PROPERTIES LABELS slow TIMEOUT 300)
+
+# Permission faults: only an unprivileged user gets EACCES, so the whole binary runs as nobody
+# (CI runs as root). One ctest test; the gtest filter lists each case in the output.
+magcal_fault_test(magcal_unprivileged_tests unprivileged_test.cpp)
+find_program(SETPRIV setpriv REQUIRED)
+add_test(NAME unprivileged_state_dir
+  COMMAND ${SETPRIV} --reuid=65534 --regid=65534 --clear-groups
+          $<TARGET_FILE:magcal_unprivileged_tests>)
+set_tests_properties(unprivileged_state_dir PROPERTIES TIMEOUT 180 ENVIRONMENT "TMPDIR=/tmp")

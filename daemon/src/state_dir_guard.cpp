@@ -1,0 +1,106 @@
+#include "state_dir_guard.hpp"
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+
+#include "storage.hpp"
+
+namespace magcal::daemon {
+
+namespace {
+
+constexpr const char* kLockName = "magcald.lock";
+
+// Why `info` (the state dir) must not be used, or "" when only this user (or root) can write it.
+// Another user who can write it can plant a symlink where we are about to write.
+std::string foreign_writer(const struct stat& info) {
+  const uid_t self = ::geteuid();
+  if (info.st_uid != self && info.st_uid != 0)
+    return "it is owned by uid " + std::to_string(info.st_uid) + ", not by this user (uid " +
+           std::to_string(self) + ")";
+  const bool sticky = (info.st_mode & S_ISVTX) != 0;
+  if ((info.st_mode & S_IWOTH) != 0 && !(sticky && info.st_uid == self)) {
+    char mode[8];
+    std::snprintf(mode, sizeof mode, "%04o", static_cast<unsigned>(info.st_mode & 07777));
+    return std::string("it is writable by every user (mode ") + mode + ")";
+  }
+  return {};
+}
+
+}  // namespace
+
+StateDirGuard::StateDirGuard(const std::filesystem::path& state_dir) {
+  if (auto error = storage::make_directory({state_dir, ""})) {
+    message_ = *error;
+    return;
+  }
+  const int dir_fd = ::open(state_dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dir_fd < 0) {
+    message_ = "cannot open " + state_dir.string() + ": " + std::strerror(errno);
+    return;
+  }
+  struct stat info {};
+  if (::fstat(dir_fd, &info) != 0) {
+    message_ = "cannot stat " + state_dir.string() + ": " + std::strerror(errno);
+    ::close(dir_fd);
+    return;
+  }
+  if (const std::string why = foreign_writer(info); !why.empty()) {
+    outcome_ = Outcome::refused;
+    message_ = "refusing state dir " + state_dir.string() + ": " + why +
+               "; another user could plant files in it";
+    ::close(dir_fd);
+    return;
+  }
+  // Read-only: a file held open for writing would stop the dir's file system being remounted
+  // read-only under us (EBUSY), and flock needs no write access.
+  fd_ = ::openat(dir_fd, kLockName, O_RDONLY | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0644);
+  const int open_error = errno;
+  const std::string lock_path = (state_dir / kLockName).string();
+  if (fd_ < 0) {
+    message_ = "cannot open " + lock_path + ": " + std::strerror(open_error);
+    ::close(dir_fd);
+    return;
+  }
+  if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+    const int lock_error = errno;
+    if (lock_error == EWOULDBLOCK) {
+      outcome_ = Outcome::in_use;
+      char text[32] = {};
+      const ssize_t n = ::pread(fd_, text, sizeof text - 1, 0);
+      std::string holder;
+      for (ssize_t i = 0; i < n && text[i] >= '0' && text[i] <= '9'; ++i) holder += text[i];
+      message_ = "state dir is in use by another magcald" +
+                 (holder.empty() ? std::string() : " (pid " + holder + ")") + "; " + lock_path +
+                 " is locked";
+    } else {
+      message_ = "cannot lock " + lock_path + ": " + std::strerror(lock_error);
+    }
+    ::close(fd_);
+    fd_ = -1;
+    ::close(dir_fd);
+    return;
+  }
+  // The holder's pid, for the message a second daemon prints (the lock itself is the flock).
+  // On a failure the lock holds all the same; only the holder's name is missing.
+  const std::string pid = std::to_string(::getpid()) + "\n";
+  const int writer = ::openat(dir_fd, kLockName, O_WRONLY | O_TRUNC | O_NOFOLLOW | O_CLOEXEC);
+  if (writer >= 0) {
+    (void)!::write(writer, pid.data(), pid.size());
+    ::close(writer);
+  }
+  ::close(dir_fd);
+  outcome_ = Outcome::locked;
+}
+
+StateDirGuard::~StateDirGuard() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+}  // namespace magcal::daemon

@@ -1,0 +1,182 @@
+// Hostile surroundings of the real daemon: a second magcald on the same state dir, a state dir
+// other users can write, symlinks planted where the daemon writes, and control characters in
+// what clients send, as they reach the daemon's stderr (journald's input).
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include "fault_support.hpp"
+
+namespace magcal::faults {
+namespace {
+
+// Starts magcald on `state` and waits for it to exit; its exit code (-1 if it did not exit in
+// 10 s) and its log.
+struct Refusal {
+  int exit_code = -1;
+  std::string log;
+};
+Refusal run_to_exit(const fs::path& state) {
+  DaemonConfig config;
+  config.args = {"--device", "/nonexistent/magcal-test-device"};
+  config.state_dir = state;
+  DaemonProcess daemon(config);
+  daemon.start();
+  const auto status = daemon.wait_exit(10s);
+  Refusal refusal;
+  if (status && WIFEXITED(*status)) refusal.exit_code = WEXITSTATUS(*status);
+  refusal.log = daemon.log_text();
+  return refusal;
+}
+
+TEST(StateDirLock, SecondDaemonOnTheSameStateDirExitsNamingTheHolder) {
+  TempDir dir("magcal-lock");
+  const fs::path state = dir.path() / "state";
+  PtyPair pty;
+  auto first = daemon_on(pty.slave_path(), {}, state);
+  ASSERT_EQ(first->post("/start").status, 201);
+  Bridge bridge(3);
+  bridge.send(pty, 100);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*first) == 100; }, 10s));
+
+  const Refusal second = run_to_exit(state);
+  EXPECT_EQ(second.exit_code, 1) << second.log;
+  EXPECT_NE(second.log.find("in use by another magcald (pid " + std::to_string(first->pid()) + ")"),
+            std::string::npos)
+      << second.log;
+  // The first one's live session was left alone.
+  const json session = first->status()["session"];
+  EXPECT_EQ(session["state"], "collecting");
+  const json on_disk = json::parse(
+      read_text(state / "sessions" / session["id"].get<std::string>() / "session.json"));
+  EXPECT_EQ(on_disk["state"], "collecting");
+
+  // Once the first has gone, the dir is free again.
+  expect_clean_exit(*first);
+  PtyPair pty2;
+  auto third = daemon_on(pty2.slave_path(), {}, state);
+  EXPECT_EQ(third->status()["session"]["stop_reason"], "daemon_restart") << third->log_text();
+}
+
+TEST(StateDirOwnership, WorldWritableStateDirWithoutStickyBitIsRefused) {
+  TempDir dir("magcal-perm");
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  ASSERT_EQ(::chmod(state.c_str(), 0777), 0);
+  const Refusal refusal = run_to_exit(state);
+  EXPECT_EQ(refusal.exit_code, 1) << refusal.log;
+  EXPECT_NE(refusal.log.find("writable by every user (mode 0777)"), std::string::npos)
+      << refusal.log;
+  EXPECT_FALSE(fs::exists(state / "sessions"));
+}
+
+TEST(StateDirOwnership, StateDirOwnedByAnotherUserIsRefused) {
+  ASSERT_EQ(::geteuid(), 0u) << "needs root to give the dir to another user (CI runs as root)";
+  TempDir dir("magcal-owner");
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  // As the probe found it: a 1777 dir that nobody owns.
+  ASSERT_EQ(::chown(state.c_str(), 65534, 65534), 0);
+  ASSERT_EQ(::chmod(state.c_str(), 01777), 0);
+  const Refusal refusal = run_to_exit(state);
+  EXPECT_EQ(refusal.exit_code, 1) << refusal.log;
+  EXPECT_NE(refusal.log.find("owned by uid 65534"), std::string::npos) << refusal.log;
+  EXPECT_FALSE(fs::exists(state / "sessions"));
+}
+
+// A file outside the state dir that a planted symlink points at.
+fs::path victim_file(const fs::path& dir) {
+  const fs::path victim = dir / "victim";
+  std::ofstream(victim) << "precious\n";
+  return victim;
+}
+
+TEST(StateDirSymlinks, APlantedTempFileSymlinkIsRefusedAndReportedNeverWrittenThrough) {
+  TempDir dir("magcal-symlink");
+  const fs::path state = dir.path() / "state";
+  const fs::path victim = victim_file(dir.path());
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state);
+  fs::create_symlink(victim, state / "latest_result.json.tmp");
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  Bridge bridge(8);
+  bridge.send(pty, 300);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 300; }, 10s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  const json storage = daemon->status()["storage"];
+  EXPECT_EQ(storage["ok"], false) << storage.dump();
+  EXPECT_NE(storage["error"].get<std::string>().find("refusing to follow the symlink"),
+            std::string::npos)
+      << storage.dump();
+  EXPECT_EQ(read_text(victim), "precious\n");
+  EXPECT_TRUE(fs::is_symlink(state / "latest_result.json.tmp"));
+  EXPECT_FALSE(fs::exists(state / "latest_result.json"));
+  EXPECT_NE(daemon->log_text().find("refusing to follow the symlink"), std::string::npos);
+  expect_clean_exit(*daemon);
+}
+
+TEST(StateDirSymlinks, APlantedSamplesSymlinkInAPreCreatedSessionDirGetsNoSamples) {
+  TempDir dir("magcal-symlink");
+  const fs::path state = dir.path() / "state";
+  const fs::path victim = victim_file(dir.path());
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state);
+  // Session ids are predictable (UTC start second, then a counter from 1): plant the next ones.
+  const auto now = std::chrono::system_clock::now();
+  for (int second = -1; second <= 30; ++second) {
+    const std::time_t t = std::chrono::system_clock::to_time_t(now + std::chrono::seconds(second));
+    char id[32];
+    std::strftime(id, sizeof id, "%Y%m%d-%H%M%S-1", std::gmtime(&t));
+    fs::create_directories(state / "sessions" / id);
+    fs::create_symlink(victim, state / "sessions" / id / "samples.csv");
+  }
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201);
+  const std::string id = started.json()["id"];
+  ASSERT_TRUE(fs::is_symlink(state / "sessions" / id / "samples.csv")) << id << " was not planted";
+  Bridge bridge(9);
+  bridge.send(pty, 200);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 200; }, 10s));
+  json storage;
+  ASSERT_TRUE(wait_until(
+      [&] {
+        storage = daemon->status()["storage"];
+        return storage["ok"] == false;
+      },
+      10s))
+      << storage.dump();
+  EXPECT_NE(storage["error"].get<std::string>().find("refusing to follow the symlink"),
+            std::string::npos)
+      << storage.dump();
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  EXPECT_EQ(read_text(victim), "precious\n");
+  EXPECT_EQ(daemon->status()["session"]["samples"], 200);  // collection went on in memory
+  expect_clean_exit(*daemon);
+}
+
+TEST(LogInjection, ControlCharactersFromClientsAreEscapedInTheDaemonsStderr) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path());
+  const json body = {{"label", std::string("x\n<0>magcald: FAKE EMERGENCY\x1b[31m\r\t") +
+                                   std::string(1, '\0') + "\xc2\x9b" + "end"}};
+  ASSERT_EQ(daemon->post("/start", body.dump()).status, 201);
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_TRUE(wait_until(
+      [&] { return daemon->log_text().find("FAKE EMERGENCY") != std::string::npos; }, 10s));
+  const std::string log = daemon->log_text();
+  std::istringstream lines(log);
+  std::string line;
+  while (std::getline(lines, line)) {
+    EXPECT_NE(line.rfind("<0>", 0), 0u) << "a line at emergency priority: " << line;
+    EXPECT_TRUE(line.size() >= 3 && line[0] == '<' && line[2] == '>') << "not a log line: " << line;
+  }
+  for (const char raw : {'\x1b', '\0', '\r', '\t'})
+    EXPECT_EQ(log.find(raw), std::string::npos) << "raw byte " << int(raw) << " in:\n" << log;
+  EXPECT_EQ(log.find("\xc2\x9b"), std::string::npos) << "a raw C1 control (CSI)";
+  EXPECT_NE(log.find("(x\\n<0>magcald: FAKE EMERGENCY\\x1b[31m\\r\\t\\x00\\xc2\\x9bend)"),
+            std::string::npos)
+      << log;
+}
+
+}  // namespace
+}  // namespace magcal::faults

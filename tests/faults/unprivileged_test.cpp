@@ -1,0 +1,105 @@
+// The state dir's permissions change under a running daemon. Only an unprivileged user sees
+// EACCES (root passes every permission check), so ctest runs this binary under
+//   setpriv --reuid=65534 --regid=65534 --clear-groups
+// and each test fails at once when it finds itself running as root.
+// Expected: storage.ok = false with the kernel's reason, collection goes on in memory, no exit;
+// when access returns everything collected meanwhile is written.
+#include <sys/stat.h>
+
+#include "fault_support.hpp"
+
+namespace magcal::faults {
+namespace {
+
+void set_mode(const fs::path& path, mode_t mode) {
+  ASSERT_EQ(::chmod(path.c_str(), mode), 0) << path << ": " << std::strerror(errno);
+}
+
+json wait_storage(const DaemonProcess& daemon, bool ok) {
+  json storage;
+  wait_until(
+      [&] {
+        storage = daemon.status()["storage"];
+        return storage.is_object() && storage["ok"] == ok;
+      },
+      10s);
+  return storage;
+}
+
+TEST(UnprivilegedStateDir, TurningUnreadableWhileCollectingIsReportedAndRecovered) {
+  ASSERT_NE(::geteuid(), 0u) << "run as an unprivileged user: root ignores the mode bits";
+  TempDir dir("magcal-eacces");
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state);
+  const auto first = daemon->post("/start");
+  ASSERT_EQ(first.status, 201) << first.body;
+  const std::string first_id = first.json()["id"];
+  Bridge bridge(5);
+  bridge.send(pty, 200);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 200; }, 10s));
+
+  set_mode(state, 0);
+  const auto stopped = daemon->post("/stop");
+  EXPECT_EQ(stopped.status, 200) << stopped.body;
+  json storage = wait_storage(*daemon, false);
+  ASSERT_EQ(storage["ok"], false) << storage.dump();
+  EXPECT_NE(storage["error"].get<std::string>().find("Permission denied"), std::string::npos)
+      << storage.dump();
+  // A new session starts in memory while the dir stays unreadable.
+  const auto second = daemon->post("/start");
+  ASSERT_EQ(second.status, 201) << second.body << "\n" << daemon->log_text();
+  const std::string second_id = second.json()["id"];
+  bridge.clear_sent();
+  bridge.send(pty, 300);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 300; }, 10s))
+      << daemon->log_text();
+  EXPECT_EQ(daemon->post("/fit").status, 200);
+  EXPECT_TRUE(daemon->running()) << daemon->log_text();
+  EXPECT_EQ(daemon->status()["storage"]["ok"], false);
+
+  set_mode(state, 0700);
+  storage = wait_storage(*daemon, true);
+  ASSERT_EQ(storage["ok"], true) << storage.dump() << "\n" << daemon->log_text();
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  // Everything held in memory reached the disk, and the first session is recorded as stopped.
+  EXPECT_EQ(parse_samples_csv(read_text(state / "sessions" / second_id / "samples.csv")),
+            bridge.sent());
+  const fs::path first_file = state / "sessions" / first_id / "session.json";
+  ASSERT_TRUE(wait_until(
+      [&] { return json::parse(read_text(first_file), nullptr, false)["state"] == "stopped"; },
+      10s))
+      << read_text(first_file);
+  EXPECT_EQ(json::parse(read_text(first_file))["stop_reason"], "requested");
+  expect_clean_exit(*daemon);
+}
+
+TEST(UnprivilegedStateDir, ModeZeroAtStartCollectsInMemoryAndSaysWhy) {
+  ASSERT_NE(::geteuid(), 0u) << "run as an unprivileged user: root ignores the mode bits";
+  TempDir dir("magcal-mode0");
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  set_mode(state, 0);
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state);
+  const json at_start = daemon->status()["storage"];
+  EXPECT_EQ(at_start["ok"], false) << at_start.dump();
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201) << started.body << "\n" << daemon->log_text();
+  Bridge bridge(6);
+  bridge.send(pty, 250);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 250; }, 10s));
+  const json storage = daemon->status()["storage"];
+  EXPECT_EQ(storage["ok"], false);
+  EXPECT_NE(storage["error"].get<std::string>().find("Permission denied"), std::string::npos)
+      << storage.dump();
+  EXPECT_EQ(daemon->post("/stop").status, 200);
+  EXPECT_EQ(daemon->post("/fit").status, 200);
+  EXPECT_TRUE(daemon->running());
+  set_mode(state, 0700);  // so TempDir can remove it
+  expect_clean_exit(*daemon);
+}
+
+}  // namespace
+}  // namespace magcal::faults
