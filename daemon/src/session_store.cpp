@@ -127,10 +127,15 @@ struct SessionStore::Session {
   std::string fitted_at;
 
   fs::path directory;
+  // Under mutex_:
+  std::string pending;              // sample lines not yet handed to the writer
+  std::uint64_t version = 0;        // bumped by every change session.json shows
+  std::uint64_t saved_version = 0;  // the version session.json on disk has
+  bool close_log = false;           // stopped: close samples.csv once everything is written
+  // Under write_mutex_ (the writer's side):
   bool files_ready = false;  // directory, session.json and samples.csv exist
-  bool saved = false;        // session.json on disk says what memory says (else retried on tick)
-  storage::SampleLog log;
-  bool log_broken = false;  // gave up writing samples.csv (disk broken too long)
+  storage::SampleLog log;    // its fd only; the bytes are `pending`
+  bool log_broken = false;   // gave up writing samples.csv (disk broken too long)
 };
 
 SessionStore::SessionStore(fs::path state_dir, std::uint64_t default_max_samples)
@@ -194,57 +199,128 @@ json SessionStore::session_object_locked(const Session& s) const {
   };
 }
 
-bool SessionStore::persist_session_locked(Session& s) {
-  s.saved = false;
-  if (auto error = storage::make_directory(in_state_dir(s, ""))) {
-    storage_failed_locked(*error);
-    return false;
-  }
-  json saved = session_object_locked(s);
-  saved["format_version"] = 1;
-  if (auto error =
-          storage::write_file_atomic(in_state_dir(s, "session.json"), saved.dump(2) + "\n")) {
-    storage_failed_locked(*error);
-    return false;
-  }
-  s.saved = true;
-  return true;
+void SessionStore::changed_locked(Session& s) {
+  ++s.version;
 }
 
-void SessionStore::ensure_files_locked(Session& s) {
-  if (s.files_ready || s.log_broken) return;
-  if (!persist_session_locked(s)) return;
-  if (auto error = s.log.open(in_state_dir(s, "samples.csv"))) {
-    storage_failed_locked(*error);
-    return;
+void SessionStore::sync() {
+  std::lock_guard writer(write_mutex_);
+  // What one session needs written, taken under mutex_, written outside it.
+  struct Job {
+    Session* session = nullptr;
+    std::optional<std::string> session_file;  // session.json content
+    std::uint64_t version = 0;                // ... of this version
+    bool open_files = false;                  // create the dir and open samples.csv first
+    std::string bytes;                        // sample lines to append
+    std::size_t written = 0;                  // ... of which reached the file
+    bool close = false;                       // close samples.csv once all is written
+    std::optional<json> result_file;          // result.json content
+    bool latest = false;                      // ... and it is latest_result.json too
+    bool result_saved = false;
+    bool session_saved = false;
+  };
+  std::vector<Job> jobs;
+  bool storage_was_ok = true;
+  {
+    std::lock_guard lock(mutex_);
+    storage_was_ok = storage_ok_;
+    for (auto& owned : sessions_) {
+      Session& s = *owned;
+      Job job;
+      job.session = &s;
+      job.open_files = !s.files_ready && !s.log_broken && (s.collecting || !s.pending.empty());
+      if (s.version != s.saved_version || job.open_files) {
+        json saved = session_object_locked(s);
+        saved["format_version"] = 1;
+        job.session_file = saved.dump(2) + "\n";
+        job.version = s.version;
+      }
+      if (!s.log_broken) job.bytes = std::move(s.pending);
+      s.pending.clear();
+      job.close = s.close_log;
+      if (const auto it = unsaved_results_.find(s.id); it != unsaved_results_.end()) {
+        job.result_file = it->second;
+        // latest_result.json names the newest fit only: an older result must not replace it.
+        job.latest = latest_ && latest_->session_id == s.id &&
+                     latest_->result_seq == it->second.value("result_seq", std::uint64_t{0});
+      }
+      if (job.session_file || !job.bytes.empty() || job.result_file ||
+          (job.close && s.log.is_open()))
+        jobs.push_back(std::move(job));
+    }
   }
-  s.files_ready = true;
-}
+  if (jobs.empty()) return;
 
-void SessionStore::flush_locked(Session& s) {
-  if (s.log_broken) return;
-  ensure_files_locked(s);
-  if (!s.files_ready) {
-    if (s.log.pending_bytes() > kMaxPendingBytes) {
-      s.log.discard_pending();
+  std::vector<std::string> errors;
+  for (Job& job : jobs) {
+    Session& s = *job.session;
+    bool directory_ok = true;
+    if (job.session_file || job.result_file) {
+      if (auto error = storage::make_directory(in_state_dir(s, ""))) {
+        errors.push_back(*error);
+        directory_ok = false;
+      }
+    }
+    if (directory_ok && job.session_file) {
+      if (auto error =
+              storage::write_file_atomic(in_state_dir(s, "session.json"), *job.session_file))
+        errors.push_back(*error);
+      else
+        job.session_saved = true;
+    }
+    if (job.open_files && job.session_saved) {
+      if (auto error = s.log.open(in_state_dir(s, "samples.csv")))
+        errors.push_back(*error);
+      else
+        s.files_ready = true;
+    }
+    if (s.files_ready && !job.bytes.empty()) {
+      if (auto error = s.log.write_synced(job.bytes, job.written)) errors.push_back(*error);
+    }
+    if (job.close && job.written == job.bytes.size()) s.log.close();
+    if (directory_ok && job.result_file) {
+      const std::string text = job.result_file->dump(2) + "\n";
+      std::optional<std::string> error =
+          storage::write_file_atomic(in_state_dir(s, "result.json"), text);
+      if (!error && job.latest) {
+        json latest = *job.result_file;
+        latest["session_id"] = s.id;
+        error =
+            storage::write_file_atomic({state_dir_, "latest_result.json"}, latest.dump(2) + "\n");
+      }
+      if (error)
+        errors.push_back(*error);
+      else
+        job.result_saved = true;
+    }
+  }
+
+  std::lock_guard lock(mutex_);
+  for (Job& job : jobs) {
+    Session& s = *job.session;
+    if (job.session_saved) s.saved_version = std::max(s.saved_version, job.version);
+    // Unwritten bytes go back in front of what arrived meanwhile: the file never gets a hole.
+    if (job.written < job.bytes.size()) s.pending.insert(0, job.bytes, job.written);
+    if (s.pending.size() > kMaxPendingBytes) {
+      s.pending.clear();
+      s.pending.shrink_to_fit();
       s.log_broken = true;
+      s.log.close();
       log::error("storage: giving up on the samples file of session " + s.id +
                  "; its samples are kept in memory only");
     }
-    return;
-  }
-  if (auto error = s.log.flush()) {
-    storage_failed_locked(*error);
-    if (s.log.pending_bytes() > kMaxPendingBytes) {
-      s.log.discard_pending();
-      s.log.close();
-      s.log_broken = true;
-      log::error("storage: giving up on " + (s.directory / "samples.csv").string() +
-                 "; the session's samples are kept in memory only");
+    if (job.result_saved) {
+      const auto it = unsaved_results_.find(s.id);
+      // Unless a newer fit of the session came in meanwhile (sync writes that one next).
+      if (it != unsaved_results_.end() && it->second == *job.result_file) {
+        unsaved_results_.erase(it);
+        if (!storage_was_ok)
+          log::notice("storage: saved the result of session " + s.id + " written late");
+      }
     }
-    return;
   }
-  storage_succeeded_locked();
+  for (const auto& error : errors) storage_failed_locked(error);
+  if (errors.empty()) storage_succeeded_locked();
 }
 
 void SessionStore::refresh_coverage_locked(Session& s) {
@@ -291,24 +367,27 @@ void SessionStore::stop_locked(Session& s, const std::string& reason) {
   const double elapsed = std::chrono::duration<double>(Clock::now() - s.started_steady).count();
   if (elapsed > 0) s.rate_hz = static_cast<double>(s.sample_count) / elapsed;
   refresh_coverage_locked(s);
-  flush_locked(s);
-  s.log.close();
-  persist_session_locked(s);
+  s.close_log = true;  // sync() closes samples.csv once the rest is written
+  changed_locked(s);
   log::info("session " + s.id + " stopped (" + reason + "), " + std::to_string(s.sample_count) +
             " samples");
 }
 
 void SessionStore::add_samples(const std::vector<protocol::Sample>& samples,
                                Clock::time_point now) {
-  std::lock_guard lock(mutex_);
-  Session* s = current_locked();
-  if (s == nullptr || !s->collecting) return;
-  try {
-    add_samples_locked(*s, samples, now);
-  } catch (const std::exception& error) {
-    // e.g. bad_alloc of a new chunk: the I/O thread goes on collecting; this batch is lost.
-    log::error(std::string("session ") + s->id + ": samples dropped: " + error.what());
+  {
+    std::lock_guard lock(mutex_);
+    Session* s = current_locked();
+    if (s == nullptr || !s->collecting) return;
+    try {
+      add_samples_locked(*s, samples, now);
+    } catch (const std::exception& error) {
+      // e.g. bad_alloc of a new chunk: the I/O thread goes on collecting; this batch is lost.
+      log::error(std::string("session ") + s->id + ": samples dropped: " + error.what());
+    }
+    if (s->collecting) return;
   }
+  sync();  // a limit stopped it: its last samples and session.json to disk now
 }
 
 void SessionStore::add_samples_locked(Session& session,
@@ -319,7 +398,7 @@ void SessionStore::add_samples_locked(Session& session,
     if (s->max_samples && s->sample_count >= *s->max_samples) break;
     const Eigen::Vector3d value(sample.x, sample.y, sample.z);
     s->samples.push_back(value);
-    s->log.append(value);
+    storage::append_sample_line(s->pending, value);
     ++s->sample_count;
     ++samples_total_;
   }
@@ -332,21 +411,22 @@ void SessionStore::add_samples_locked(Session& session,
 }
 
 void SessionStore::tick(Clock::time_point now) {
-  std::lock_guard lock(mutex_);
-  try {
+  {
+    std::lock_guard lock(mutex_);
     tick_locked(now);
+  }
+  try {
+    sync();
   } catch (const std::exception& error) {
     // The I/O thread must go on collecting whatever a file call threw.
+    std::lock_guard lock(mutex_);
     storage_failed_locked(std::string("unexpected: ") + error.what());
   }
 }
 
 void SessionStore::tick_locked(Clock::time_point now) {
-  if (!unsaved_results_.empty()) retry_unsaved_results_locked();
-  // A session.json that failed to write (e.g. the state dir was unreadable) is written again
-  // once the dir takes writes, so a restart does not see a stopped session as collecting.
-  for (auto& old : sessions_)
-    if (!old->saved && !old->collecting && !old->directory.empty()) persist_session_locked(*old);
+  // What failed to write (e.g. the state dir was unreadable) stays marked and sync() tries it
+  // again after every tick, so a restart does not see a stopped session as collecting.
   Session* s = current_locked();
   if (s == nullptr || !s->collecting) return;
   if (s->duration_s &&
@@ -372,17 +452,23 @@ void SessionStore::tick_locked(Clock::time_point now) {
     const double elapsed = std::chrono::duration<double>(now - s->started_steady).count();
     if (elapsed > 0) s->rate_hz = static_cast<double>(s->sample_count) / elapsed;
   }
-  flush_locked(*s);
 }
 
 void SessionStore::flush() {
-  std::lock_guard lock(mutex_);
-  Session* s = current_locked();
-  if (s != nullptr && s->collecting) flush_locked(*s);
+  sync();
 }
 
 std::optional<json> SessionStore::start(const StartRequest& request) {
-  std::lock_guard lock(mutex_);
+  std::optional<json> session;
+  {
+    std::lock_guard lock(mutex_);
+    session = start_locked(request);
+  }
+  if (session) sync();  // its directory, session.json and samples.csv, before the reply
+  return session;
+}
+
+std::optional<json> SessionStore::start_locked(const StartRequest& request) {
   Session* previous = current_locked();
   if (previous != nullptr && previous->collecting) return std::nullopt;
   if (previous != nullptr) {
@@ -405,19 +491,23 @@ std::optional<json> SessionStore::start(const StartRequest& request) {
   s->auto_stop_coverage = request.auto_stop_coverage;
   s->collecting = true;
   s->directory = state_dir_ / "sessions" / s->id;
-  ensure_files_locked(*s);
-  if (s->files_ready) storage_succeeded_locked();
+  changed_locked(*s);
   log::info("session " + s->id + " started" + (s->label ? " (" + *s->label + ")" : ""));
   sessions_.push_back(std::move(s));
   return session_object_locked(*sessions_.back());
 }
 
 std::optional<json> SessionStore::stop() {
-  std::lock_guard lock(mutex_);
-  Session* s = current_locked();
-  if (s == nullptr || !s->collecting) return std::nullopt;
-  stop_locked(*s, "requested");
-  return session_object_locked(*s);
+  std::optional<json> session;
+  {
+    std::lock_guard lock(mutex_);
+    Session* s = current_locked();
+    if (s == nullptr || !s->collecting) return std::nullopt;
+    stop_locked(*s, "requested");
+    session = session_object_locked(*s);
+  }
+  sync();  // its samples and session.json on disk before the reply
+  return session;
 }
 
 std::optional<FitSnapshot> SessionStore::snapshot() {
@@ -437,51 +527,19 @@ std::optional<FitSnapshot> SessionStore::copy_samples(std::size_t from, std::siz
   return FitSnapshot{std::move(id), view.copy()};
 }
 
-bool SessionStore::write_result_files_locked(Session& s, const json& session_file) {
-  if (auto error = storage::make_directory(in_state_dir(s, ""))) {
-    storage_failed_locked(*error);
-    return false;
-  }
-  if (auto error =
-          storage::write_file_atomic(in_state_dir(s, "result.json"), session_file.dump(2) + "\n")) {
-    storage_failed_locked(*error);
-    return false;
-  }
-  // latest_result.json names the newest fit only: an older retried result must not replace it.
-  if (latest_ && latest_->session_id == s.id &&
-      latest_->result_seq == session_file.value("result_seq", std::uint64_t{0})) {
-    json latest = session_file;
-    latest["session_id"] = s.id;
-    if (auto error =
-            storage::write_file_atomic({state_dir_, "latest_result.json"}, latest.dump(2) + "\n")) {
-      storage_failed_locked(*error);
-      return false;
-    }
-  }
-  return true;
-}
-
-void SessionStore::retry_unsaved_results_locked() {
-  // A fit made while the disk was failing is written once it takes writes again, so a restart
-  // after the disk recovered does not lose it.
-  for (auto it = unsaved_results_.begin(); it != unsaved_results_.end();) {
-    Session* s = find_locked(it->first);
-    if (s == nullptr) {
-      it = unsaved_results_.erase(it);
-      continue;
-    }
-    if (!write_result_files_locked(*s, it->second)) return;  // still failing: next tick
-    persist_session_locked(*s);                              // has_result
-    log::notice("storage: saved the result of session " + s->id + " written late");
-    it = unsaved_results_.erase(it);
-  }
-  const Session* current = current_locked();
-  if (current == nullptr || !current->collecting) storage_succeeded_locked();
-}
-
 std::uint64_t SessionStore::store_result(const std::string& session_id, const json& result,
                                          const std::string& verdict) {
-  std::lock_guard lock(mutex_);
+  std::uint64_t seq = 0;
+  {
+    std::lock_guard lock(mutex_);
+    seq = store_result_locked(session_id, result, verdict);
+  }
+  if (seq != 0) sync();  // result.json, latest_result.json, session.json; outside the lock
+  return seq;
+}
+
+std::uint64_t SessionStore::store_result_locked(const std::string& session_id, const json& result,
+                                                const std::string& verdict) {
   Session* s = find_locked(session_id);
   if (s == nullptr) return 0;
   const std::uint64_t seq = ++result_seq_;
@@ -491,9 +549,8 @@ std::uint64_t SessionStore::store_result(const std::string& session_id, const js
   latest_ = LatestResult{s->id, s->fitted_at, verdict, seq, result};
   const json session_file = {
       {"result_seq", seq}, {"fitted_at", s->fitted_at}, {"verdict", verdict}, {"result", result}};
-  unsaved_results_.erase(s->id);
-  if (!write_result_files_locked(*s, session_file)) unsaved_results_[s->id] = session_file;
-  persist_session_locked(*s);  // has_result
+  unsaved_results_[s->id] = session_file;  // until sync() has written it
+  changed_locked(*s);                      // has_result
   return seq;
 }
 
@@ -632,7 +689,6 @@ void SessionStore::load_session_locked(const fs::path& directory) {
   s->number = *number;
   s->directory = directory;
   s->started_at = *id_time;
-  s->saved = true;              // as found on disk; a recovery below rewrites it
   bool needs_recovery = false;  // the session was collecting, or its session.json is unusable
 
   const fs::path session_file = directory / "session.json";
@@ -697,7 +753,14 @@ void SessionStore::load_session_locked(const fs::path& directory) {
 }
 
 void SessionStore::load() {
-  std::lock_guard lock(mutex_);
+  {
+    std::lock_guard lock(mutex_);
+    load_locked();
+  }
+  sync();  // the recovered sessions' session.json
+}
+
+void SessionStore::load_locked() {
   const fs::path sessions_dir = state_dir_ / "sessions";
   if (auto error = storage::make_directory({state_dir_, "sessions"})) {
     storage_failed_locked(*error);
@@ -766,7 +829,7 @@ void SessionStore::load() {
       const double seconds = seconds_between(s.started_at, *s.stopped_at);
       s.rate_hz = seconds > 0 ? static_cast<double>(s.sample_count) / seconds : 0;
       refresh_coverage_locked(s);
-      persist_session_locked(s);
+      changed_locked(s);
       log::notice("session " + s.id +
                   " was collecting when the daemon stopped; recovered as "
                   "stopped (daemon_restart) with " +

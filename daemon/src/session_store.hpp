@@ -1,7 +1,13 @@
 // SessionStore: the sessions of calibration samples, their persistence in the state dir and
 // their results. Thread-safe: the I/O thread adds samples and ticks, HTTP workers start, stop,
-// snapshot and store results. Every public method takes the one mutex, briefly; fits run on a
-// snapshot outside it.
+// snapshot and store results. Two locks:
+//   mutex_        the sessions in memory; every public method takes it briefly and never does
+//                 disk I/O under it (so /status never waits for a disk).
+//   write_mutex_  the disk: sync() takes it, notes under mutex_ what is not on disk yet
+//                 (pending sample lines, session.json versions, results), writes and fsyncs
+//                 outside mutex_, then records the outcome under mutex_. Order: write_mutex_,
+//                 then mutex_; nothing takes write_mutex_ while holding mutex_.
+// Fits and sample copies run on chunk views outside both.
 //
 // State dir layout (--state-dir):
 //   sessions/<id>/session.json   the session object plus its limits (replaced atomically)
@@ -81,6 +87,8 @@ class SessionStore {
   void tick(Clock::time_point now);
   // Writes everything pending (shutdown).
   void flush();
+  // Writes to disk what memory holds and the disk does not yet; see the locks above.
+  void sync();
 
   // --- HTTP workers ---
   // The new session object, or nullopt when one is already collecting.
@@ -120,23 +128,23 @@ class SessionStore {
   nlohmann::json storage_json_locked() const;
   nlohmann::json latest_result_summary_locked() const;
   std::string state_locked() const;
-  // Writes session.json; false (and storage reported failed) when it could not.
-  bool persist_session_locked(Session& session);
+  // Marks the session's session.json as out of date (sync() writes it).
+  static void changed_locked(Session& session);
   void tick_locked(Clock::time_point now);
+  void load_locked();
+  std::optional<nlohmann::json> start_locked(const StartRequest& request);
+  std::uint64_t store_result_locked(const std::string& session_id, const nlohmann::json& result,
+                                    const std::string& verdict);
   void add_samples_locked(Session& session, const std::vector<protocol::Sample>& samples,
                           Clock::time_point now);
-  void ensure_files_locked(Session& session);
-  void flush_locked(Session& session);
   void refresh_coverage_locked(Session& session);
   void storage_failed_locked(const std::string& message);
   void storage_succeeded_locked();
   void load_session_locked(const std::filesystem::path& directory);
-  // Writes result.json (and latest_result.json if it is the newest fit); false on a failure.
-  bool write_result_files_locked(Session& session, const nlohmann::json& session_file);
-  void retry_unsaved_results_locked();
 
   const std::filesystem::path state_dir_;
   const std::uint64_t default_max_samples_;
+  std::mutex write_mutex_;  // held by sync() while it writes; see the header comment
   std::mutex mutex_;
   std::vector<std::unique_ptr<Session>> sessions_;  // oldest first
   std::uint64_t next_session_number_ = 1;

@@ -242,6 +242,16 @@ std::optional<std::string> SampleLog::flush() {
   return std::nullopt;
 }
 
+std::optional<std::string> SampleLog::write_synced(const std::string& bytes, std::size_t& written) {
+  written = 0;
+  if (fd_ < 0) return std::string("samples file is not open");
+  if (bytes.empty()) return std::nullopt;
+  if (auto error = write_all(fd_, bytes.data(), bytes.size(), &written))
+    return "cannot write samples: " + *error;
+  if (datasync_fd(fd_) != 0) return errno_message("fdatasync samples", errno);
+  return std::nullopt;
+}
+
 void SampleLog::close() {
   if (fd_ >= 0) ::close(fd_);
   fd_ = -1;

@@ -65,6 +65,8 @@ class SampleLog {
   std::size_t pending_bytes() const { return pending_.size(); }
   // Drops what is pending (when it grew past what memory should hold for a broken disk).
   void discard_pending() { pending_.clear(); }
+  // write() `bytes` and fdatasync(); `written` says how many reached the file (a prefix).
+  std::optional<std::string> write_synced(const std::string& bytes, std::size_t& written);
 
  private:
   int fd_ = -1;
