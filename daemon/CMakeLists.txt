@@ -10,6 +10,7 @@ add_library(magcald_core STATIC
   src/storage.cpp
   src/utc_time.cpp
   src/sample_chunks.cpp
+  src/session.cpp
   src/session_store.cpp
   src/state_dir_guard.cpp
   src/device_reader.cpp

@@ -9,7 +9,6 @@
 
 #include "log.hpp"
 #include "magcal/fit/fit.hpp"
-#include "sample_chunks.hpp"
 #include "storage.hpp"
 #include "utc_time.hpp"
 
@@ -21,16 +20,8 @@ using SystemClock = std::chrono::system_clock;
 
 namespace {
 
-// The center estimate for live coverage is a sphere fit of at most this many samples (evenly
-// strided): enough for a center good to well under 1 % of the radius, cheap on the I/O thread.
-constexpr std::size_t kCenterFitSamples = 2000;
-// Re-classify every sample when the center moved more than this share of the radius; otherwise
-// only new samples are classified.
-constexpr double kCenterMoveFraction = 0.01;
 // Unwritten sample bytes kept for a broken disk before giving up on the file (~2 M samples).
 constexpr std::size_t kMaxPendingBytes = 64u << 20;
-// Window of the live rate estimate.
-constexpr auto kRateWindow = std::chrono::seconds(2);
 
 std::optional<SystemClock::time_point> parse_iso8601(const std::string& text) {
   struct tm parts {};
@@ -97,35 +88,7 @@ double seconds_between(SystemClock::time_point from, SystemClock::time_point to)
 
 }  // namespace
 
-struct SessionStore::Session {
-  std::string id;
-  std::uint64_t number = 0;
-  std::optional<std::string> label;
-  bool collecting = false;
-  SystemClock::time_point started_at;
-  std::optional<SystemClock::time_point> stopped_at;
-  Clock::time_point started_steady;  // for duration_s and the rate while collecting
-  std::optional<std::string> stop_reason;
-  std::optional<std::uint64_t> max_samples;
-  std::optional<double> duration_s;
-  std::optional<double> auto_stop_coverage;
-
-  std::uint64_t sample_count = 0;  // authoritative (old sessions release their samples)
-  SampleChunks samples;            // held for the newest session only, counts
-  double rate_hz = 0;
-  std::deque<std::pair<Clock::time_point, std::uint64_t>> rate_window;
-
-  // Live coverage: directions of (m - center) of every sample, by region.
-  std::optional<Eigen::Vector3d> center;
-  std::vector<bool> hit = std::vector<bool>(fit::kCoverageRegions, false);
-  int regions_hit = 0;
-  std::size_t classified = 0;         // samples[0, classified) are in `hit`
-  std::size_t center_fitted_for = 0;  // sample count of the last center estimate
-
-  std::optional<json> result;  // latest fit of this session (result JSON)
-  std::uint64_t result_seq = 0;
-  std::string fitted_at;
-
+struct SessionStore::Stored : Session {
   fs::path directory;
   // Under mutex_:
   std::string pending;              // sample lines not yet handed to the writer
@@ -141,16 +104,16 @@ struct SessionStore::Session {
 SessionStore::SessionStore(fs::path state_dir, std::uint64_t default_max_samples)
     : state_dir_(std::move(state_dir)), default_max_samples_(default_max_samples) {}
 
-storage::StatePath SessionStore::in_state_dir(const Session& s, const std::string& name) const {
+storage::StatePath SessionStore::in_state_dir(const Stored& s, const std::string& name) const {
   return session_file_path(state_dir_, s.id, name);
 }
 SessionStore::~SessionStore() = default;
 
-SessionStore::Session* SessionStore::current_locked() {
+SessionStore::Stored* SessionStore::current_locked() {
   return sessions_.empty() ? nullptr : sessions_.back().get();
 }
 
-SessionStore::Session* SessionStore::find_locked(const std::string& id) {
+SessionStore::Stored* SessionStore::find_locked(const std::string& id) {
   for (auto& session : sessions_)
     if (session->id == id) return session.get();
   return nullptr;
@@ -169,37 +132,7 @@ void SessionStore::storage_succeeded_locked() {
   storage_error_.reset();
 }
 
-json SessionStore::session_object_locked(const Session& s) const {
-  std::string hit(s.hit.size(), '0');
-  for (std::size_t i = 0; i < s.hit.size(); ++i)
-    if (s.hit[i]) hit[i] = '1';
-  const double regions = static_cast<double>(s.hit.size());
-  auto optional_json = [](const auto& value) -> json {
-    if (value) return *value;
-    return nullptr;
-  };
-  return {
-      {"id", s.id},
-      {"label", optional_json(s.label)},
-      {"state", s.collecting ? "collecting" : "stopped"},
-      {"started_at", utc_iso8601(s.started_at)},
-      {"stopped_at", s.stopped_at ? json(utc_iso8601(*s.stopped_at)) : json(nullptr)},
-      {"samples", s.sample_count},
-      {"rate_hz", std::round(s.rate_hz * 100) / 100},
-      {"stop_reason", optional_json(s.stop_reason)},
-      {"coverage",
-       {{"fraction", static_cast<double>(s.regions_hit) / regions},
-        {"regions_total", s.hit.size()},
-        {"regions_hit", s.regions_hit},
-        {"hit", hit}}},
-      {"has_result", s.result.has_value()},
-      {"max_samples", optional_json(s.max_samples)},
-      {"duration_s", optional_json(s.duration_s)},
-      {"auto_stop_coverage", optional_json(s.auto_stop_coverage)},
-  };
-}
-
-void SessionStore::changed_locked(Session& s) {
+void SessionStore::changed_locked(Stored& s) {
   ++s.version;
 }
 
@@ -207,7 +140,7 @@ void SessionStore::sync() {
   std::lock_guard writer(write_mutex_);
   // What one session needs written, taken under mutex_, written outside it.
   struct Job {
-    Session* session = nullptr;
+    Stored* session = nullptr;
     std::optional<std::string> session_file;  // session.json content
     std::uint64_t version = 0;                // ... of this version
     bool open_files = false;                  // create the dir and open samples.csv first
@@ -225,12 +158,12 @@ void SessionStore::sync() {
     std::lock_guard lock(mutex_);
     storage_was_ok = storage_ok_;
     for (auto& owned : sessions_) {
-      Session& s = *owned;
+      Stored& s = *owned;
       Job job;
       job.session = &s;
       job.open_files = !s.files_ready && !s.log_broken && (s.collecting || !s.pending.empty());
       if (s.version != s.saved_version || job.open_files) {
-        json saved = session_object_locked(s);
+        json saved = s.to_json();
         saved["format_version"] = 1;
         job.session_file = saved.dump(2) + "\n";
         job.version = s.version;
@@ -253,7 +186,7 @@ void SessionStore::sync() {
 
   std::vector<std::string> errors;
   for (Job& job : jobs) {
-    Session& s = *job.session;
+    Stored& s = *job.session;
     bool directory_ok = true;
     if (job.session_file || job.result_file) {
       if (auto error = storage::make_directory(in_state_dir(s, ""))) {
@@ -297,7 +230,7 @@ void SessionStore::sync() {
 
   std::lock_guard lock(mutex_);
   for (Job& job : jobs) {
-    Session& s = *job.session;
+    Stored& s = *job.session;
     if (job.session_saved) s.saved_version = std::max(s.saved_version, job.version);
     // Unwritten bytes go back in front of what arrived meanwhile: the file never gets a hole.
     if (job.written < job.bytes.size()) s.pending.insert(0, job.bytes, job.written);
@@ -323,50 +256,8 @@ void SessionStore::sync() {
   if (errors.empty()) storage_succeeded_locked();
 }
 
-void SessionStore::refresh_coverage_locked(Session& s) {
-  const std::size_t count = s.samples.size();
-  if (count < 8) return;
-  // Refit the center when the sample count grew by 10 % (at least 50): early on that is often,
-  // later rarely, and a session of an hour costs a handful of fits per minute.
-  const std::size_t refit_step = std::max<std::size_t>(50, s.center_fitted_for / 10);
-  if (!s.center || count >= s.center_fitted_for + refit_step) {
-    s.center_fitted_for = count;
-    const std::size_t stride = std::max<std::size_t>(1, count / kCenterFitSamples);
-    std::vector<Eigen::Vector3d> subset;
-    subset.reserve(count / stride + 1);
-    for (std::size_t i = 0; i < count; i += stride) subset.push_back(s.samples[i]);
-    const auto sphere = fit::fit_sphere(subset);
-    if (sphere && std::isfinite(sphere->radius) && sphere->radius > 0 &&
-        sphere->center.allFinite()) {
-      if (!s.center || (sphere->center - *s.center).norm() > kCenterMoveFraction * sphere->radius) {
-        s.center = sphere->center;
-        std::fill(s.hit.begin(), s.hit.end(), false);
-        s.regions_hit = 0;
-        s.classified = 0;
-      }
-    }
-  }
-  if (!s.center) return;
-  for (; s.classified < count; ++s.classified) {
-    const Eigen::Vector3d direction = s.samples[s.classified] - *s.center;
-    if (direction.squaredNorm() == 0) continue;
-    const int region = fit::region_of_direction(direction);
-    if (region < 0 || region >= static_cast<int>(s.hit.size())) continue;
-    const auto index = static_cast<std::size_t>(region);
-    if (!s.hit[index]) {
-      s.hit[index] = true;
-      ++s.regions_hit;
-    }
-  }
-}
-
-void SessionStore::stop_locked(Session& s, const std::string& reason) {
-  s.collecting = false;
-  s.stopped_at = SystemClock::now();
-  s.stop_reason = reason;
-  const double elapsed = std::chrono::duration<double>(Clock::now() - s.started_steady).count();
-  if (elapsed > 0) s.rate_hz = static_cast<double>(s.sample_count) / elapsed;
-  refresh_coverage_locked(s);
+void SessionStore::stop_locked(Stored& s, const std::string& reason) {
+  s.stop(reason, SystemClock::now(), Clock::now());
   s.close_log = true;  // sync() closes samples.csv once the rest is written
   changed_locked(s);
   log::info("session " + s.id + " stopped (" + reason + "), " + std::to_string(s.sample_count) +
@@ -377,7 +268,7 @@ void SessionStore::add_samples(const std::vector<protocol::Sample>& samples,
                                Clock::time_point now) {
   {
     std::lock_guard lock(mutex_);
-    Session* s = current_locked();
+    Stored* s = current_locked();
     if (s == nullptr || !s->collecting) return;
     try {
       add_samples_locked(*s, samples, now);
@@ -390,24 +281,13 @@ void SessionStore::add_samples(const std::vector<protocol::Sample>& samples,
   sync();  // a limit stopped it: its last samples and session.json to disk now
 }
 
-void SessionStore::add_samples_locked(Session& session,
-                                      const std::vector<protocol::Sample>& samples,
+void SessionStore::add_samples_locked(Stored& s, const std::vector<protocol::Sample>& samples,
                                       Clock::time_point now) {
-  Session* s = &session;
-  for (const auto& sample : samples) {
-    if (s->max_samples && s->sample_count >= *s->max_samples) break;
-    const Eigen::Vector3d value(sample.x, sample.y, sample.z);
-    s->samples.push_back(value);
-    storage::append_sample_line(s->pending, value);
-    ++s->sample_count;
+  const auto stop_reason = s.add(samples, now, [&](const Eigen::Vector3d& value) {
+    storage::append_sample_line(s.pending, value);
     ++samples_total_;
-  }
-  if (s->max_samples && s->sample_count >= *s->max_samples) {
-    stop_locked(*s, "max_samples");
-  } else if (s->duration_s &&
-             std::chrono::duration<double>(now - s->started_steady).count() >= *s->duration_s) {
-    stop_locked(*s, "duration");
-  }
+  });
+  if (stop_reason) stop_locked(s, *stop_reason);
 }
 
 void SessionStore::tick(Clock::time_point now) {
@@ -427,31 +307,9 @@ void SessionStore::tick(Clock::time_point now) {
 void SessionStore::tick_locked(Clock::time_point now) {
   // What failed to write (e.g. the state dir was unreadable) stays marked and sync() tries it
   // again after every tick, so a restart does not see a stopped session as collecting.
-  Session* s = current_locked();
-  if (s == nullptr || !s->collecting) return;
-  if (s->duration_s &&
-      std::chrono::duration<double>(now - s->started_steady).count() >= *s->duration_s) {
-    stop_locked(*s, "duration");
-    return;
-  }
-  refresh_coverage_locked(*s);
-  if (s->auto_stop_coverage &&
-      static_cast<double>(s->regions_hit) / static_cast<double>(s->hit.size()) >=
-          *s->auto_stop_coverage) {
-    stop_locked(*s, "coverage");
-    return;
-  }
-  s->rate_window.emplace_back(now, s->sample_count);
-  while (s->rate_window.size() > 2 && now - s->rate_window.front().first > kRateWindow)
-    s->rate_window.pop_front();
-  const auto& [then, count_then] = s->rate_window.front();
-  const double span = std::chrono::duration<double>(now - then).count();
-  if (span >= 0.4) {
-    s->rate_hz = static_cast<double>(s->sample_count - count_then) / span;
-  } else {
-    const double elapsed = std::chrono::duration<double>(now - s->started_steady).count();
-    if (elapsed > 0) s->rate_hz = static_cast<double>(s->sample_count) / elapsed;
-  }
+  Stored* s = current_locked();
+  if (s == nullptr) return;
+  if (const auto stop_reason = s->tick(now)) stop_locked(*s, *stop_reason);
 }
 
 void SessionStore::flush() {
@@ -469,13 +327,13 @@ std::optional<json> SessionStore::start(const StartRequest& request) {
 }
 
 std::optional<json> SessionStore::start_locked(const StartRequest& request) {
-  Session* previous = current_locked();
+  Stored* previous = current_locked();
   if (previous != nullptr && previous->collecting) return std::nullopt;
   if (previous != nullptr) {
     // Only the newest session keeps its samples in memory; the older ones are on disk.
     previous->samples.clear();
   }
-  auto s = std::make_unique<Session>();
+  auto s = std::make_unique<Stored>();
   s->number = next_session_number_++;
   s->started_at = SystemClock::now();
   s->started_steady = Clock::now();
@@ -494,17 +352,17 @@ std::optional<json> SessionStore::start_locked(const StartRequest& request) {
   changed_locked(*s);
   log::info("session " + s->id + " started" + (s->label ? " (" + *s->label + ")" : ""));
   sessions_.push_back(std::move(s));
-  return session_object_locked(*sessions_.back());
+  return sessions_.back()->to_json();
 }
 
 std::optional<json> SessionStore::stop() {
   std::optional<json> session;
   {
     std::lock_guard lock(mutex_);
-    Session* s = current_locked();
+    Stored* s = current_locked();
     if (s == nullptr || !s->collecting) return std::nullopt;
     stop_locked(*s, "requested");
-    session = session_object_locked(*s);
+    session = s->to_json();
   }
   sync();  // its samples and session.json on disk before the reply
   return session;
@@ -519,7 +377,7 @@ std::optional<FitSnapshot> SessionStore::copy_samples(std::size_t from, std::siz
   SampleChunks::View view;
   {
     std::lock_guard lock(mutex_);
-    const Session* s = current_locked();
+    const Stored* s = current_locked();
     if (s == nullptr) return std::nullopt;
     id = s->id;
     view = s->samples.view(from, to);  // chunk pointers only: the copy is made unlocked
@@ -540,7 +398,7 @@ std::uint64_t SessionStore::store_result(const std::string& session_id, const js
 
 std::uint64_t SessionStore::store_result_locked(const std::string& session_id, const json& result,
                                                 const std::string& verdict) {
-  Session* s = find_locked(session_id);
+  Stored* s = find_locked(session_id);
   if (s == nullptr) return 0;
   const std::uint64_t seq = ++result_seq_;
   s->result = result;
@@ -567,31 +425,30 @@ std::string SessionStore::state() {
 json SessionStore::status_json() {
   std::lock_guard lock(mutex_);
   return {{"state", state_locked()},
-          {"session", sessions_.empty() ? json(nullptr) : session_object_locked(*sessions_.back())},
+          {"session", sessions_.empty() ? json(nullptr) : sessions_.back()->to_json()},
           {"storage", storage_json_locked()},
           {"latest_result", latest_result_summary_locked()}};
 }
 
 json SessionStore::current_session_json() {
   std::lock_guard lock(mutex_);
-  const Session* s = current_locked();
+  const Stored* s = current_locked();
   if (s == nullptr) return nullptr;
-  return session_object_locked(*s);
+  return s->to_json();
 }
 
 json SessionStore::sessions_json() {
   std::lock_guard lock(mutex_);
   json list = json::array();
-  for (auto it = sessions_.rbegin(); it != sessions_.rend(); ++it)
-    list.push_back(session_object_locked(**it));
+  for (auto it = sessions_.rbegin(); it != sessions_.rend(); ++it) list.push_back((*it)->to_json());
   return {{"sessions", list}};
 }
 
 std::optional<json> SessionStore::session_json(const std::string& id) {
   std::lock_guard lock(mutex_);
-  const Session* s = find_locked(id);
+  const Stored* s = find_locked(id);
   if (s == nullptr) return std::nullopt;
-  return session_object_locked(*s);
+  return s->to_json();
 }
 
 std::optional<json> SessionStore::latest_result() {
@@ -602,7 +459,7 @@ std::optional<json> SessionStore::latest_result() {
 
 std::optional<json> SessionStore::session_result(const std::string& id) {
   std::lock_guard lock(mutex_);
-  const Session* s = find_locked(id);
+  const Stored* s = find_locked(id);
   if (s == nullptr || !s->result) return std::nullopt;
   return *s->result;
 }
@@ -636,7 +493,7 @@ json SessionStore::storage_json_locked() const {
 StoreFigures SessionStore::figures() {
   std::lock_guard lock(mutex_);
   StoreFigures figures;
-  if (const Session* s = current_locked()) {
+  if (const Stored* s = current_locked()) {
     figures.collecting = s->collecting;
     figures.session_samples = s->sample_count;
   }
@@ -684,7 +541,7 @@ void SessionStore::load_session_locked(const fs::path& directory) {
     log::warning("state dir: ignoring " + directory.string() + " (not a session directory)");
     return;
   }
-  auto s = std::make_unique<Session>();
+  auto s = std::make_unique<Stored>();
   s->id = id;
   s->number = *number;
   s->directory = directory;
@@ -783,7 +640,7 @@ void SessionStore::load_locked() {
   });
 
   for (std::size_t index = 0; index < sessions_.size(); ++index) {
-    Session& s = *sessions_[index];
+    Stored& s = *sessions_[index];
     const bool newest = index + 1 == sessions_.size();
     if (!newest && !s.collecting) continue;  // older stopped sessions: metadata is enough
     const fs::path samples_file = s.directory / "samples.csv";
@@ -828,14 +685,14 @@ void SessionStore::load_locked() {
       if (*s.stopped_at < s.started_at) s.stopped_at = s.started_at;
       const double seconds = seconds_between(s.started_at, *s.stopped_at);
       s.rate_hz = seconds > 0 ? static_cast<double>(s.sample_count) / seconds : 0;
-      refresh_coverage_locked(s);
+      s.refresh_coverage();
       changed_locked(s);
       log::notice("session " + s.id +
                   " was collecting when the daemon stopped; recovered as "
                   "stopped (daemon_restart) with " +
                   std::to_string(s.sample_count) + " samples");
     } else {
-      refresh_coverage_locked(s);
+      s.refresh_coverage();
     }
     if (!newest) {
       s.samples.clear();

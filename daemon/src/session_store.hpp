@@ -7,7 +7,9 @@
 //                 (pending sample lines, session.json versions, results), writes and fsyncs
 //                 outside mutex_, then records the outcome under mutex_. Order: write_mutex_,
 //                 then mutex_; nothing takes write_mutex_ while holding mutex_.
-// Fits and sample copies run on chunk views outside both.
+// Fits and sample copies run on chunk views outside both. What one session is and how its
+// limits, coverage and rate behave is Session (session.hpp, no files); the store adds the
+// writer's bookkeeping to it.
 //
 // State dir layout (--state-dir):
 //   sessions/<id>/session.json   the session object plus its limits (replaced atomically)
@@ -33,6 +35,7 @@
 
 #include "magcal/protocol/decoder.hpp"
 #include "sample_chunks.hpp"
+#include "session.hpp"
 #include "storage.hpp"
 
 namespace magcal::daemon {
@@ -118,26 +121,24 @@ class SessionStore {
   StoreFigures figures();
 
  private:
-  struct Session;
+  struct Stored;
   // `name` in the session's directory (name "" for the directory itself).
-  storage::StatePath in_state_dir(const Session& session, const std::string& name) const;
-  Session* current_locked();
-  Session* find_locked(const std::string& id);
-  void stop_locked(Session& session, const std::string& reason);
-  nlohmann::json session_object_locked(const Session& session) const;
+  storage::StatePath in_state_dir(const Stored& session, const std::string& name) const;
+  Stored* current_locked();
+  Stored* find_locked(const std::string& id);
+  void stop_locked(Stored& session, const std::string& reason);
   nlohmann::json storage_json_locked() const;
   nlohmann::json latest_result_summary_locked() const;
   std::string state_locked() const;
   // Marks the session's session.json as out of date (sync() writes it).
-  static void changed_locked(Session& session);
+  static void changed_locked(Stored& session);
   void tick_locked(Clock::time_point now);
   void load_locked();
   std::optional<nlohmann::json> start_locked(const StartRequest& request);
   std::uint64_t store_result_locked(const std::string& session_id, const nlohmann::json& result,
                                     const std::string& verdict);
-  void add_samples_locked(Session& session, const std::vector<protocol::Sample>& samples,
+  void add_samples_locked(Stored& session, const std::vector<protocol::Sample>& samples,
                           Clock::time_point now);
-  void refresh_coverage_locked(Session& session);
   void storage_failed_locked(const std::string& message);
   void storage_succeeded_locked();
   void load_session_locked(const std::filesystem::path& directory);
@@ -146,7 +147,7 @@ class SessionStore {
   const std::uint64_t default_max_samples_;
   std::mutex write_mutex_;  // held by sync() while it writes; see the header comment
   std::mutex mutex_;
-  std::vector<std::unique_ptr<Session>> sessions_;  // oldest first
+  std::vector<std::unique_ptr<Stored>> sessions_;  // oldest first
   std::uint64_t next_session_number_ = 1;
   std::uint64_t result_seq_ = 0;
   std::uint64_t samples_total_ = 0;

@@ -11,6 +11,7 @@
 #include "log.hpp"
 #include "options.hpp"
 #include "sample_chunks.hpp"
+#include "session.hpp"
 #include "session_store.hpp"
 #include "storage.hpp"
 #include "utc_time.hpp"
@@ -455,4 +456,56 @@ TEST(SessionStore, ASessionWithoutMaxSamplesStopsAtTheDefaultLimit) {
   ASSERT_TRUE(store.start(larger));
   store.add_samples(ring(400), SessionStore::Clock::now());
   EXPECT_EQ(store.current_session_json()["state"], "collecting");
+}
+
+// The session's rules need no files: limits, coverage, rate and its JSON.
+TEST(Session, LimitsCoverageAndRateWithoutAnyFile) {
+  const auto t0 = Session::Clock::now();
+  Session session;
+  session.id = "20260101-000000-1";
+  session.collecting = true;
+  session.started_steady = t0;
+  session.max_samples = 1000;
+  session.auto_stop_coverage = 0.5;
+  std::size_t seen = 0;
+  const auto count = [&](const Eigen::Vector3d&) { ++seen; };
+  // One spiral from the south pole up, fed in slices: first a cap (little coverage), then most
+  // of the sphere.
+  const auto spiral = ring(1000);
+  const auto slice = [&](std::size_t from, std::size_t to) {
+    return std::vector<magcal::protocol::Sample>(spiral.begin() + static_cast<long>(from),
+                                                 spiral.begin() + static_cast<long>(to));
+  };
+  EXPECT_FALSE(session.add(slice(0, 100), t0 + std::chrono::milliseconds(100), count));
+  EXPECT_FALSE(session.tick(t0 + std::chrono::milliseconds(500)));
+  EXPECT_FALSE(session.add(slice(100, 200), t0 + std::chrono::milliseconds(900), count));
+  EXPECT_FALSE(session.tick(t0 + std::chrono::milliseconds(1000)));
+  EXPECT_NEAR(session.rate_hz, 100 / 0.5, 1e-9) << "100 samples in the 0.5 s between ticks";
+  const double cap = session.coverage_fraction();
+  EXPECT_GT(cap, 0.0);
+  EXPECT_LT(cap, 0.5);
+  EXPECT_FALSE(session.add(slice(200, 900), t0 + std::chrono::milliseconds(1100), count));
+  EXPECT_EQ(session.tick(t0 + std::chrono::milliseconds(1500)), "coverage");
+  EXPECT_GT(session.coverage_fraction(), cap);
+  EXPECT_EQ(session.add(ring(500), t0 + std::chrono::milliseconds(1600), count), "max_samples");
+  EXPECT_EQ(session.sample_count, 1000u);
+  EXPECT_EQ(seen, 1000u);
+  session.stop("max_samples", Session::SystemClock::now(), t0 + std::chrono::seconds(2));
+  const auto json = session.to_json();
+  EXPECT_EQ(json["state"], "stopped");
+  EXPECT_EQ(json["stop_reason"], "max_samples");
+  EXPECT_EQ(json["samples"], 1000);
+  EXPECT_EQ(json["rate_hz"], 500.0);
+  EXPECT_GE(json["coverage"]["fraction"].get<double>(), 0.5);
+
+  Session timed;
+  timed.collecting = true;
+  timed.started_steady = t0;
+  timed.duration_s = 1.5;
+  EXPECT_FALSE(timed.add(ring(10), t0 + std::chrono::seconds(1), count));
+  EXPECT_EQ(timed.add(ring(10), t0 + std::chrono::seconds(2), count), "duration");
+  Session idle;
+  idle.started_steady = t0;
+  idle.duration_s = 0.1;
+  EXPECT_FALSE(idle.tick(t0 + std::chrono::seconds(5))) << "a stopped session has no limits";
 }

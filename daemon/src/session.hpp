@@ -1,0 +1,90 @@
+// One calibration session in memory: its state, limits, samples, live coverage and rate. No
+// files and no locks — SessionStore owns the sessions, guards them with its mutex and has them
+// written to disk — so every rule here is unit-testable on its own.
+#pragma once
+
+#include <chrono>
+#include <cstddef>
+#include <cstdint>
+#include <deque>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+#include <nlohmann/json.hpp>
+
+#include "magcal/protocol/decoder.hpp"
+#include "sample_chunks.hpp"
+
+namespace magcal::daemon {
+
+class Session {
+ public:
+  using Clock = std::chrono::steady_clock;
+  using SystemClock = std::chrono::system_clock;
+
+  Session();
+
+  // Appends samples up to max_samples (counts; the rest are dropped). `on_sample` sees each kept
+  // one (the store appends its CSV line). Returns why the session must stop now, if it must:
+  // "max_samples" or "duration".
+  template <class OnSample>
+  std::optional<std::string> add(const std::vector<protocol::Sample>& batch, Clock::time_point now,
+                                 OnSample&& on_sample) {
+    for (const auto& sample : batch) {
+      if (max_samples && sample_count >= *max_samples) break;
+      const Eigen::Vector3d value(sample.x, sample.y, sample.z);
+      samples.push_back(value);
+      on_sample(value);
+      ++sample_count;
+    }
+    if (max_samples && sample_count >= *max_samples) return "max_samples";
+    if (duration_reached(now)) return "duration";
+    return std::nullopt;
+  }
+  // Every ~0.5 s while collecting: the duration and coverage limits, the coverage and the rate.
+  // Returns why the session must stop now ("duration" or "coverage"), if it must.
+  std::optional<std::string> tick(Clock::time_point now);
+  // Collecting → stopped with `reason`; the final rate and coverage.
+  void stop(const std::string& reason, SystemClock::time_point when, Clock::time_point now);
+  // Classifies new samples by region around the current center estimate (refitted as it grows).
+  void refresh_coverage();
+  double coverage_fraction() const;
+  // The session object of the API (web/API.md) and of session.json.
+  nlohmann::json to_json() const;
+
+  std::string id;            // "YYYYMMDD-HHMMSS-N"
+  std::uint64_t number = 0;  // N: keeps ids unique, says nothing about order
+  std::optional<std::string> label;
+  bool collecting = false;
+  SystemClock::time_point started_at;
+  std::optional<SystemClock::time_point> stopped_at;
+  Clock::time_point started_steady;  // for duration_s and the rate while collecting
+  std::optional<std::string> stop_reason;
+  std::optional<std::uint64_t> max_samples;
+  std::optional<double> duration_s;          // seconds
+  std::optional<double> auto_stop_coverage;  // fraction 0..1
+
+  std::uint64_t sample_count = 0;  // authoritative (old sessions release their samples)
+  SampleChunks samples;            // held for the newest session only, counts
+  double rate_hz = 0;
+  std::deque<std::pair<Clock::time_point, std::uint64_t>> rate_window;
+
+  // Live coverage: directions of (m - center) of every sample, by region.
+  std::optional<Eigen::Vector3d> center;
+  std::vector<bool> hit;
+  int regions_hit = 0;
+  std::size_t classified = 0;         // samples[0, classified) are in `hit`
+  std::size_t center_fitted_for = 0;  // sample count of the last center estimate
+
+  std::optional<nlohmann::json> result;  // latest fit of this session (result JSON)
+  std::uint64_t result_seq = 0;
+  std::string fitted_at;
+
+ private:
+  bool duration_reached(Clock::time_point now) const;
+};
+
+}  // namespace magcal::daemon
