@@ -156,8 +156,9 @@ json DaemonService::status() {
   const auto& c = device.counters;
   const double uptime =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
+  json store = store_.status_json();  // one snapshot: state and session.state agree
   return {
-      {"state", store_.state()},
+      {"state", std::move(store["state"])},
       {"version", MAGCAL_VERSION},
       {"uptime_s", std::round(uptime * 10) / 10},
       {"device",
@@ -172,7 +173,7 @@ json DaemonService::status() {
         {"reconnects", device.reconnects},
         {"sensor", to_string(device.sensor)},
         {"error", device.error ? json(*device.error) : json(nullptr)}}},
-      {"session", store_.current_session_json()},
+      {"session", std::move(store["session"])},
       {"counters",
        {{"bytes_in", c.bytes_in},
         {"frames_ok", c.frames_ok},
@@ -185,8 +186,8 @@ json DaemonService::status() {
         {"sequence_restarts", c.sequence_restarts},
         {"lines_ignored", c.lines_ignored},
         {"heartbeats", c.heartbeats}}},
-      {"storage", store_.storage_json()},
-      {"latest_result", store_.latest_result_summary()},
+      {"storage", std::move(store["storage"])},
+      {"latest_result", std::move(store["latest_result"])},
       {"auth_required", auth_required_},
   };
 }
