@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <deque>
+#include <tuple>
 
 #include "log.hpp"
 #include "magcal/fit/fit.hpp"
@@ -19,16 +20,8 @@ using SystemClock = std::chrono::system_clock;
 
 namespace {
 
-// The center estimate for live coverage is a sphere fit of at most this many samples (evenly
-// strided): enough for a center good to well under 1 % of the radius, cheap on the I/O thread.
-constexpr std::size_t kCenterFitSamples = 2000;
-// Re-classify every sample when the center moved more than this share of the radius; otherwise
-// only new samples are classified.
-constexpr double kCenterMoveFraction = 0.01;
 // Unwritten sample bytes kept for a broken disk before giving up on the file (~2 M samples).
 constexpr std::size_t kMaxPendingBytes = 64u << 20;
-// Window of the live rate estimate.
-constexpr auto kRateWindow = std::chrono::seconds(2);
 
 std::optional<SystemClock::time_point> parse_iso8601(const std::string& text) {
   struct tm parts {};
@@ -47,14 +40,21 @@ std::optional<SystemClock::time_point> parse_iso8601(const std::string& text) {
   return SystemClock::from_time_t(timegm(&parts));
 }
 
-// Session ids are "YYYYMMDD-HHMMSS-N" (UTC start time, then a counter that only grows).
+// Session ids are "YYYYMMDD-HHMMSS-N" (UTC start time, then a counter that only grows). The
+// counter only keeps ids unique; sessions are ordered by their recorded start time.
+// A number at or above this is not taken for the counter (a planted or hand-made directory
+// name must not push it to wrap); a real rig never starts a trillion sessions.
+constexpr std::uint64_t kCounterCeiling = 1'000'000'000'000;
+
 std::optional<std::uint64_t> session_number(const std::string& id) {
   const auto dash = id.rfind('-');
   if (dash == std::string::npos || dash + 1 >= id.size() || id.size() > 64) return std::nullopt;
   std::uint64_t number = 0;
   for (std::size_t i = dash + 1; i < id.size(); ++i) {
     if (id[i] < '0' || id[i] > '9') return std::nullopt;
-    number = number * 10 + static_cast<std::uint64_t>(id[i] - '0');
+    const auto digit = static_cast<std::uint64_t>(id[i] - '0');
+    if (number > (UINT64_MAX - digit) / 10) return std::nullopt;  // would wrap: not an id of ours
+    number = number * 10 + digit;
   }
   return number;
 }
@@ -76,55 +76,44 @@ std::optional<SystemClock::time_point> modification_time(const fs::path& path) {
   return SystemClock::from_time_t(info.st_mtime);
 }
 
+// A file of session `id` in the state dir, opened without following symlinks below the root.
+storage::StatePath session_file_path(const fs::path& state_dir, const std::string& id,
+                                     const std::string& name) {
+  return {state_dir, fs::path("sessions") / id / name};
+}
+
 double seconds_between(SystemClock::time_point from, SystemClock::time_point to) {
   return std::chrono::duration<double>(to - from).count();
 }
 
 }  // namespace
 
-struct SessionStore::Session {
-  std::string id;
-  std::uint64_t number = 0;
-  std::optional<std::string> label;
-  bool collecting = false;
-  SystemClock::time_point started_at;
-  std::optional<SystemClock::time_point> stopped_at;
-  Clock::time_point started_steady;  // for duration_s and the rate while collecting
-  std::optional<std::string> stop_reason;
-  std::optional<std::uint64_t> max_samples;
-  std::optional<double> duration_s;
-  std::optional<double> auto_stop_coverage;
-
-  std::uint64_t sample_count = 0;        // authoritative (old sessions release their samples)
-  std::vector<Eigen::Vector3d> samples;  // held for the newest session only, counts
-  double rate_hz = 0;
-  std::deque<std::pair<Clock::time_point, std::uint64_t>> rate_window;
-
-  // Live coverage: directions of (m - center) of every sample, by region.
-  std::optional<Eigen::Vector3d> center;
-  std::vector<bool> hit = std::vector<bool>(fit::kCoverageRegions, false);
-  int regions_hit = 0;
-  std::size_t classified = 0;         // samples[0, classified) are in `hit`
-  std::size_t center_fitted_for = 0;  // sample count of the last center estimate
-
-  std::optional<json> result;  // latest fit of this session (result JSON)
-  std::uint64_t result_seq = 0;
-  std::string fitted_at;
-
+struct SessionStore::Stored : Session {
   fs::path directory;
+  // Under mutex_:
+  std::string pending;              // sample lines not yet handed to the writer
+  std::uint64_t version = 0;        // bumped by every change session.json shows
+  std::uint64_t saved_version = 0;  // the version session.json on disk has
+  bool close_log = false;           // stopped: close samples.csv once everything is written
+  // Under write_mutex_ (the writer's side):
   bool files_ready = false;  // directory, session.json and samples.csv exist
-  storage::SampleLog log;
-  bool log_broken = false;  // gave up writing samples.csv (disk broken too long)
+  storage::SampleLog log;    // its fd only; the bytes are `pending`
+  bool log_broken = false;   // gave up writing samples.csv (disk broken too long)
 };
 
-SessionStore::SessionStore(fs::path state_dir) : state_dir_(std::move(state_dir)) {}
+SessionStore::SessionStore(fs::path state_dir, std::uint64_t default_max_samples)
+    : state_dir_(std::move(state_dir)), default_max_samples_(default_max_samples) {}
+
+storage::StatePath SessionStore::in_state_dir(const Stored& s, const std::string& name) const {
+  return session_file_path(state_dir_, s.id, name);
+}
 SessionStore::~SessionStore() = default;
 
-SessionStore::Session* SessionStore::current_locked() {
+SessionStore::Stored* SessionStore::current_locked() {
   return sessions_.empty() ? nullptr : sessions_.back().get();
 }
 
-SessionStore::Session* SessionStore::find_locked(const std::string& id) {
+SessionStore::Stored* SessionStore::find_locked(const std::string& id) {
   for (auto& session : sessions_)
     if (session->id == id) return session.get();
   return nullptr;
@@ -143,281 +132,273 @@ void SessionStore::storage_succeeded_locked() {
   storage_error_.reset();
 }
 
-json SessionStore::session_object_locked(const Session& s) const {
-  std::string hit(s.hit.size(), '0');
-  for (std::size_t i = 0; i < s.hit.size(); ++i)
-    if (s.hit[i]) hit[i] = '1';
-  const double regions = static_cast<double>(s.hit.size());
-  auto optional_json = [](const auto& value) -> json {
-    if (value) return *value;
-    return nullptr;
+void SessionStore::changed_locked(Stored& s) {
+  ++s.version;
+}
+
+void SessionStore::sync() {
+  std::lock_guard writer(write_mutex_);
+  // What one session needs written, taken under mutex_, written outside it.
+  struct Job {
+    Stored* session = nullptr;
+    std::optional<std::string> session_file;  // session.json content
+    std::uint64_t version = 0;                // ... of this version
+    bool open_files = false;                  // create the dir and open samples.csv first
+    std::string bytes;                        // sample lines to append
+    std::size_t written = 0;                  // ... of which reached the file
+    bool close = false;                       // close samples.csv once all is written
+    std::optional<json> result_file;          // result.json content
+    bool latest = false;                      // ... and it is latest_result.json too
+    bool result_saved = false;
+    bool session_saved = false;
   };
-  return {
-      {"id", s.id},
-      {"label", optional_json(s.label)},
-      {"state", s.collecting ? "collecting" : "stopped"},
-      {"started_at", utc_iso8601(s.started_at)},
-      {"stopped_at", s.stopped_at ? json(utc_iso8601(*s.stopped_at)) : json(nullptr)},
-      {"samples", s.sample_count},
-      {"rate_hz", std::round(s.rate_hz * 100) / 100},
-      {"stop_reason", optional_json(s.stop_reason)},
-      {"coverage",
-       {{"fraction", static_cast<double>(s.regions_hit) / regions},
-        {"regions_total", s.hit.size()},
-        {"regions_hit", s.regions_hit},
-        {"hit", hit}}},
-      {"has_result", s.result.has_value()},
-      {"max_samples", optional_json(s.max_samples)},
-      {"duration_s", optional_json(s.duration_s)},
-      {"auto_stop_coverage", optional_json(s.auto_stop_coverage)},
-  };
-}
-
-void SessionStore::persist_session_locked(Session& s) {
-  if (auto error = storage::make_directory(s.directory)) {
-    storage_failed_locked(*error);
-    return;
+  std::vector<Job> jobs;
+  bool storage_was_ok = true;
+  {
+    std::lock_guard lock(mutex_);
+    storage_was_ok = storage_ok_;
+    for (auto& owned : sessions_) {
+      Stored& s = *owned;
+      Job job;
+      job.session = &s;
+      job.open_files = !s.files_ready && !s.log_broken && (s.collecting || !s.pending.empty());
+      if (s.version != s.saved_version || job.open_files) {
+        json saved = s.to_json();
+        saved["format_version"] = 1;
+        job.session_file = saved.dump(2) + "\n";
+        job.version = s.version;
+      }
+      if (!s.log_broken) job.bytes = std::move(s.pending);
+      s.pending.clear();
+      job.close = s.close_log;
+      if (const auto it = unsaved_results_.find(s.id); it != unsaved_results_.end()) {
+        job.result_file = it->second;
+        // latest_result.json names the newest fit only: an older result must not replace it.
+        job.latest = latest_ && latest_->session_id == s.id &&
+                     latest_->result_seq == it->second.value("result_seq", std::uint64_t{0});
+      }
+      if (job.session_file || !job.bytes.empty() || job.result_file ||
+          (job.close && s.log.is_open()))
+        jobs.push_back(std::move(job));
+    }
   }
-  json saved = session_object_locked(s);
-  saved["format_version"] = 1;
-  if (auto error = storage::write_file_atomic(s.directory / "session.json", saved.dump(2) + "\n"))
-    storage_failed_locked(*error);
-}
+  if (jobs.empty()) return;
 
-void SessionStore::ensure_files_locked(Session& s) {
-  if (s.files_ready || s.log_broken) return;
-  persist_session_locked(s);
-  if (!fs::exists(s.directory / "session.json")) return;
-  if (auto error = s.log.open(s.directory / "samples.csv")) {
-    storage_failed_locked(*error);
-    return;
+  std::vector<std::string> errors;
+  for (Job& job : jobs) {
+    Stored& s = *job.session;
+    bool directory_ok = true;
+    if (job.session_file || job.result_file) {
+      if (auto error = storage::make_directory(in_state_dir(s, ""))) {
+        errors.push_back(*error);
+        directory_ok = false;
+      }
+    }
+    if (directory_ok && job.session_file) {
+      if (auto error =
+              storage::write_file_atomic(in_state_dir(s, "session.json"), *job.session_file))
+        errors.push_back(*error);
+      else
+        job.session_saved = true;
+    }
+    if (job.open_files && job.session_saved) {
+      if (auto error = s.log.open(in_state_dir(s, "samples.csv")))
+        errors.push_back(*error);
+      else
+        s.files_ready = true;
+    }
+    if (s.files_ready && !job.bytes.empty()) {
+      if (auto error = s.log.write_synced(job.bytes, job.written)) errors.push_back(*error);
+    }
+    if (job.close && job.written == job.bytes.size()) s.log.close();
+    if (directory_ok && job.result_file) {
+      const std::string text = job.result_file->dump(2) + "\n";
+      std::optional<std::string> error =
+          storage::write_file_atomic(in_state_dir(s, "result.json"), text);
+      if (!error && job.latest) {
+        json latest = *job.result_file;
+        latest["session_id"] = s.id;
+        error =
+            storage::write_file_atomic({state_dir_, "latest_result.json"}, latest.dump(2) + "\n");
+      }
+      if (error)
+        errors.push_back(*error);
+      else
+        job.result_saved = true;
+    }
   }
-  s.files_ready = true;
-}
 
-void SessionStore::flush_locked(Session& s) {
-  if (s.log_broken) return;
-  ensure_files_locked(s);
-  if (!s.files_ready) {
-    if (s.log.pending_bytes() > kMaxPendingBytes) {
-      s.log.discard_pending();
+  std::lock_guard lock(mutex_);
+  for (Job& job : jobs) {
+    Stored& s = *job.session;
+    if (job.session_saved) s.saved_version = std::max(s.saved_version, job.version);
+    // Unwritten bytes go back in front of what arrived meanwhile: the file never gets a hole.
+    if (job.written < job.bytes.size()) s.pending.insert(0, job.bytes, job.written);
+    if (s.pending.size() > kMaxPendingBytes) {
+      s.pending.clear();
+      s.pending.shrink_to_fit();
       s.log_broken = true;
+      s.log.close();
       log::error("storage: giving up on the samples file of session " + s.id +
                  "; its samples are kept in memory only");
     }
-    return;
-  }
-  if (auto error = s.log.flush()) {
-    storage_failed_locked(*error);
-    if (s.log.pending_bytes() > kMaxPendingBytes) {
-      s.log.discard_pending();
-      s.log.close();
-      s.log_broken = true;
-      log::error("storage: giving up on " + (s.directory / "samples.csv").string() +
-                 "; the session's samples are kept in memory only");
-    }
-    return;
-  }
-  storage_succeeded_locked();
-}
-
-void SessionStore::refresh_coverage_locked(Session& s) {
-  const std::size_t count = s.samples.size();
-  if (count < 8) return;
-  // Refit the center when the sample count grew by 10 % (at least 50): early on that is often,
-  // later rarely, and a session of an hour costs a handful of fits per minute.
-  const std::size_t refit_step = std::max<std::size_t>(50, s.center_fitted_for / 10);
-  if (!s.center || count >= s.center_fitted_for + refit_step) {
-    s.center_fitted_for = count;
-    const std::size_t stride = std::max<std::size_t>(1, count / kCenterFitSamples);
-    std::vector<Eigen::Vector3d> subset;
-    subset.reserve(count / stride + 1);
-    for (std::size_t i = 0; i < count; i += stride) subset.push_back(s.samples[i]);
-    const auto sphere = fit::fit_sphere(subset);
-    if (sphere && std::isfinite(sphere->radius) && sphere->radius > 0 &&
-        sphere->center.allFinite()) {
-      if (!s.center || (sphere->center - *s.center).norm() > kCenterMoveFraction * sphere->radius) {
-        s.center = sphere->center;
-        std::fill(s.hit.begin(), s.hit.end(), false);
-        s.regions_hit = 0;
-        s.classified = 0;
+    if (job.result_saved) {
+      const auto it = unsaved_results_.find(s.id);
+      // Unless a newer fit of the session came in meanwhile (sync writes that one next).
+      if (it != unsaved_results_.end() && it->second == *job.result_file) {
+        unsaved_results_.erase(it);
+        if (!storage_was_ok)
+          log::notice("storage: saved the result of session " + s.id + " written late");
       }
     }
   }
-  if (!s.center) return;
-  for (; s.classified < count; ++s.classified) {
-    const Eigen::Vector3d direction = s.samples[s.classified] - *s.center;
-    if (direction.squaredNorm() == 0) continue;
-    const int region = fit::region_of_direction(direction);
-    if (region < 0 || region >= static_cast<int>(s.hit.size())) continue;
-    const auto index = static_cast<std::size_t>(region);
-    if (!s.hit[index]) {
-      s.hit[index] = true;
-      ++s.regions_hit;
-    }
-  }
+  for (const auto& error : errors) storage_failed_locked(error);
+  if (errors.empty()) storage_succeeded_locked();
 }
 
-void SessionStore::stop_locked(Session& s, const std::string& reason) {
-  s.collecting = false;
-  s.stopped_at = SystemClock::now();
-  s.stop_reason = reason;
-  const double elapsed = std::chrono::duration<double>(Clock::now() - s.started_steady).count();
-  if (elapsed > 0) s.rate_hz = static_cast<double>(s.sample_count) / elapsed;
-  refresh_coverage_locked(s);
-  flush_locked(s);
-  s.log.close();
-  persist_session_locked(s);
+void SessionStore::stop_locked(Stored& s, const std::string& reason) {
+  s.stop(reason, SystemClock::now(), Clock::now());
+  s.close_log = true;  // sync() closes samples.csv once the rest is written
+  changed_locked(s);
   log::info("session " + s.id + " stopped (" + reason + "), " + std::to_string(s.sample_count) +
             " samples");
 }
 
 void SessionStore::add_samples(const std::vector<protocol::Sample>& samples,
                                Clock::time_point now) {
-  std::lock_guard lock(mutex_);
-  Session* s = current_locked();
-  if (s == nullptr || !s->collecting) return;
-  for (const auto& sample : samples) {
-    if (s->max_samples && s->sample_count >= *s->max_samples) break;
-    const Eigen::Vector3d value(sample.x, sample.y, sample.z);
-    s->samples.push_back(value);
-    s->log.append(value);
-    ++s->sample_count;
+  {
+    std::lock_guard lock(mutex_);
+    Stored* s = current_locked();
+    if (s == nullptr || !s->collecting) return;
+    try {
+      add_samples_locked(*s, samples, now);
+    } catch (const std::exception& error) {
+      // e.g. bad_alloc of a new chunk: the I/O thread goes on collecting; this batch is lost.
+      log::error(std::string("session ") + s->id + ": samples dropped: " + error.what());
+    }
+    if (s->collecting) return;
+  }
+  sync();  // a limit stopped it: its last samples and session.json to disk now
+}
+
+void SessionStore::add_samples_locked(Stored& s, const std::vector<protocol::Sample>& samples,
+                                      Clock::time_point now) {
+  const auto stop_reason = s.add(samples, now, [&](const Eigen::Vector3d& value) {
+    storage::append_sample_line(s.pending, value);
     ++samples_total_;
-  }
-  if (s->max_samples && s->sample_count >= *s->max_samples) {
-    stop_locked(*s, "max_samples");
-  } else if (s->duration_s &&
-             std::chrono::duration<double>(now - s->started_steady).count() >= *s->duration_s) {
-    stop_locked(*s, "duration");
-  }
+  });
+  if (stop_reason) stop_locked(s, *stop_reason);
 }
 
 void SessionStore::tick(Clock::time_point now) {
-  std::lock_guard lock(mutex_);
-  if (!unsaved_results_.empty()) retry_unsaved_results_locked();
-  Session* s = current_locked();
-  if (s == nullptr || !s->collecting) return;
-  if (s->duration_s &&
-      std::chrono::duration<double>(now - s->started_steady).count() >= *s->duration_s) {
-    stop_locked(*s, "duration");
-    return;
+  {
+    std::lock_guard lock(mutex_);
+    tick_locked(now);
   }
-  refresh_coverage_locked(*s);
-  if (s->auto_stop_coverage &&
-      static_cast<double>(s->regions_hit) / static_cast<double>(s->hit.size()) >=
-          *s->auto_stop_coverage) {
-    stop_locked(*s, "coverage");
-    return;
+  try {
+    sync();
+  } catch (const std::exception& error) {
+    // The I/O thread must go on collecting whatever a file call threw.
+    std::lock_guard lock(mutex_);
+    storage_failed_locked(std::string("unexpected: ") + error.what());
   }
-  s->rate_window.emplace_back(now, s->sample_count);
-  while (s->rate_window.size() > 2 && now - s->rate_window.front().first > kRateWindow)
-    s->rate_window.pop_front();
-  const auto& [then, count_then] = s->rate_window.front();
-  const double span = std::chrono::duration<double>(now - then).count();
-  if (span >= 0.4) {
-    s->rate_hz = static_cast<double>(s->sample_count - count_then) / span;
-  } else {
-    const double elapsed = std::chrono::duration<double>(now - s->started_steady).count();
-    if (elapsed > 0) s->rate_hz = static_cast<double>(s->sample_count) / elapsed;
-  }
-  flush_locked(*s);
+}
+
+void SessionStore::tick_locked(Clock::time_point now) {
+  // What failed to write (e.g. the state dir was unreadable) stays marked and sync() tries it
+  // again after every tick, so a restart does not see a stopped session as collecting.
+  Stored* s = current_locked();
+  if (s == nullptr) return;
+  if (const auto stop_reason = s->tick(now)) stop_locked(*s, *stop_reason);
 }
 
 void SessionStore::flush() {
-  std::lock_guard lock(mutex_);
-  Session* s = current_locked();
-  if (s != nullptr && s->collecting) flush_locked(*s);
+  sync();
 }
 
 std::optional<json> SessionStore::start(const StartRequest& request) {
-  std::lock_guard lock(mutex_);
-  Session* previous = current_locked();
+  std::optional<json> session;
+  {
+    std::lock_guard lock(mutex_);
+    session = start_locked(request);
+  }
+  if (session) sync();  // its directory, session.json and samples.csv, before the reply
+  return session;
+}
+
+std::optional<json> SessionStore::start_locked(const StartRequest& request) {
+  Stored* previous = current_locked();
   if (previous != nullptr && previous->collecting) return std::nullopt;
   if (previous != nullptr) {
     // Only the newest session keeps its samples in memory; the older ones are on disk.
     previous->samples.clear();
-    previous->samples.shrink_to_fit();
   }
-  auto s = std::make_unique<Session>();
+  auto s = std::make_unique<Stored>();
   s->number = next_session_number_++;
   s->started_at = SystemClock::now();
   s->started_steady = Clock::now();
   s->id = format_utc(s->started_at, "%Y%m%d-%H%M%S") + "-" + std::to_string(s->number);
+  while (find_locked(s->id) != nullptr) {  // a dir of that name already exists (made by hand)
+    s->number = next_session_number_++;
+    s->id = format_utc(s->started_at, "%Y%m%d-%H%M%S") + "-" + std::to_string(s->number);
+  }
   s->label = request.label;
-  s->max_samples = request.max_samples;
+  // Memory is the bound: every session has a sample limit, the default unless asked otherwise.
+  s->max_samples = request.max_samples.value_or(default_max_samples_);
   s->duration_s = request.duration_s;
   s->auto_stop_coverage = request.auto_stop_coverage;
   s->collecting = true;
   s->directory = state_dir_ / "sessions" / s->id;
-  ensure_files_locked(*s);
-  if (s->files_ready) storage_succeeded_locked();
+  changed_locked(*s);
   log::info("session " + s->id + " started" + (s->label ? " (" + *s->label + ")" : ""));
   sessions_.push_back(std::move(s));
-  return session_object_locked(*sessions_.back());
+  return sessions_.back()->to_json();
 }
 
 std::optional<json> SessionStore::stop() {
-  std::lock_guard lock(mutex_);
-  Session* s = current_locked();
-  if (s == nullptr || !s->collecting) return std::nullopt;
-  stop_locked(*s, "requested");
-  return session_object_locked(*s);
+  std::optional<json> session;
+  {
+    std::lock_guard lock(mutex_);
+    Stored* s = current_locked();
+    if (s == nullptr || !s->collecting) return std::nullopt;
+    stop_locked(*s, "requested");
+    session = s->to_json();
+  }
+  sync();  // its samples and session.json on disk before the reply
+  return session;
 }
 
 std::optional<FitSnapshot> SessionStore::snapshot() {
-  std::lock_guard lock(mutex_);
-  Session* s = current_locked();
-  if (s == nullptr) return std::nullopt;
-  return FitSnapshot{s->id, s->samples};
+  return copy_samples(0, SIZE_MAX);
 }
 
-bool SessionStore::write_result_files_locked(Session& s, const json& session_file) {
-  if (auto error = storage::make_directory(s.directory)) {
-    storage_failed_locked(*error);
-    return false;
+std::optional<FitSnapshot> SessionStore::copy_samples(std::size_t from, std::size_t to) {
+  std::string id;
+  SampleChunks::View view;
+  {
+    std::lock_guard lock(mutex_);
+    const Stored* s = current_locked();
+    if (s == nullptr) return std::nullopt;
+    id = s->id;
+    view = s->samples.view(from, to);  // chunk pointers only: the copy is made unlocked
   }
-  if (auto error =
-          storage::write_file_atomic(s.directory / "result.json", session_file.dump(2) + "\n")) {
-    storage_failed_locked(*error);
-    return false;
-  }
-  // latest_result.json names the newest fit only: an older retried result must not replace it.
-  if (latest_ && latest_->session_id == s.id &&
-      latest_->result_seq == session_file.value("result_seq", std::uint64_t{0})) {
-    json latest = session_file;
-    latest["session_id"] = s.id;
-    if (auto error =
-            storage::write_file_atomic(state_dir_ / "latest_result.json", latest.dump(2) + "\n")) {
-      storage_failed_locked(*error);
-      return false;
-    }
-  }
-  return true;
-}
-
-void SessionStore::retry_unsaved_results_locked() {
-  // A fit made while the disk was failing is written once it takes writes again, so a restart
-  // after the disk recovered does not lose it.
-  for (auto it = unsaved_results_.begin(); it != unsaved_results_.end();) {
-    Session* s = find_locked(it->first);
-    if (s == nullptr) {
-      it = unsaved_results_.erase(it);
-      continue;
-    }
-    if (!write_result_files_locked(*s, it->second)) return;  // still failing: next tick
-    persist_session_locked(*s);                              // has_result
-    log::notice("storage: saved the result of session " + s->id + " written late");
-    it = unsaved_results_.erase(it);
-  }
-  const Session* current = current_locked();
-  if (current == nullptr || !current->collecting) storage_succeeded_locked();
+  return FitSnapshot{std::move(id), view.copy()};
 }
 
 std::uint64_t SessionStore::store_result(const std::string& session_id, const json& result,
                                          const std::string& verdict) {
-  std::lock_guard lock(mutex_);
-  Session* s = find_locked(session_id);
+  std::uint64_t seq = 0;
+  {
+    std::lock_guard lock(mutex_);
+    seq = store_result_locked(session_id, result, verdict);
+  }
+  if (seq != 0) sync();  // result.json, latest_result.json, session.json; outside the lock
+  return seq;
+}
+
+std::uint64_t SessionStore::store_result_locked(const std::string& session_id, const json& result,
+                                                const std::string& verdict) {
+  Stored* s = find_locked(session_id);
   if (s == nullptr) return 0;
   const std::uint64_t seq = ++result_seq_;
   s->result = result;
@@ -426,39 +407,48 @@ std::uint64_t SessionStore::store_result(const std::string& session_id, const js
   latest_ = LatestResult{s->id, s->fitted_at, verdict, seq, result};
   const json session_file = {
       {"result_seq", seq}, {"fitted_at", s->fitted_at}, {"verdict", verdict}, {"result", result}};
-  unsaved_results_.erase(s->id);
-  if (!write_result_files_locked(*s, session_file)) unsaved_results_[s->id] = session_file;
-  persist_session_locked(*s);  // has_result
+  unsaved_results_[s->id] = session_file;  // until sync() has written it
+  changed_locked(*s);                      // has_result
   return seq;
+}
+
+std::string SessionStore::state_locked() const {
+  if (sessions_.empty()) return "idle";
+  return sessions_.back()->collecting ? "collecting" : "stopped";
 }
 
 std::string SessionStore::state() {
   std::lock_guard lock(mutex_);
-  const Session* s = current_locked();
-  if (s == nullptr) return "idle";
-  return s->collecting ? "collecting" : "stopped";
+  return state_locked();
+}
+
+json SessionStore::status_json() {
+  std::lock_guard lock(mutex_);
+  return {{"state", state_locked()},
+          {"session", sessions_.empty() ? json(nullptr) : sessions_.back()->to_json()},
+          {"storage", storage_json_locked()},
+          {"latest_result", latest_result_summary_locked()}};
 }
 
 json SessionStore::current_session_json() {
   std::lock_guard lock(mutex_);
-  const Session* s = current_locked();
+  const Stored* s = current_locked();
   if (s == nullptr) return nullptr;
-  return session_object_locked(*s);
+  return s->to_json();
 }
 
 json SessionStore::sessions_json() {
   std::lock_guard lock(mutex_);
   json list = json::array();
-  for (auto it = sessions_.rbegin(); it != sessions_.rend(); ++it)
-    list.push_back(session_object_locked(**it));
+  for (auto it = sessions_.rbegin(); it != sessions_.rend(); ++it) list.push_back((*it)->to_json());
   return {{"sessions", list}};
 }
 
 std::optional<json> SessionStore::session_json(const std::string& id) {
   std::lock_guard lock(mutex_);
-  const Session* s = find_locked(id);
+  const Stored* s = find_locked(id);
   if (s == nullptr) return std::nullopt;
-  return session_object_locked(*s);
+  return s->to_json();
 }
 
 std::optional<json> SessionStore::latest_result() {
@@ -469,13 +459,17 @@ std::optional<json> SessionStore::latest_result() {
 
 std::optional<json> SessionStore::session_result(const std::string& id) {
   std::lock_guard lock(mutex_);
-  const Session* s = find_locked(id);
+  const Stored* s = find_locked(id);
   if (s == nullptr || !s->result) return std::nullopt;
   return *s->result;
 }
 
 json SessionStore::latest_result_summary() {
   std::lock_guard lock(mutex_);
+  return latest_result_summary_locked();
+}
+
+json SessionStore::latest_result_summary_locked() const {
   if (!latest_) return nullptr;
   return {{"session_id", latest_->session_id},
           {"fitted_at", latest_->fitted_at},
@@ -485,6 +479,10 @@ json SessionStore::latest_result_summary() {
 
 json SessionStore::storage_json() {
   std::lock_guard lock(mutex_);
+  return storage_json_locked();
+}
+
+json SessionStore::storage_json_locked() const {
   return {{"ok", storage_ok_},
           {"state_dir", state_dir_.string()},
           {"error", storage_error_ ? json(*storage_error_) : json(nullptr)},
@@ -495,7 +493,7 @@ json SessionStore::storage_json() {
 StoreFigures SessionStore::figures() {
   std::lock_guard lock(mutex_);
   StoreFigures figures;
-  if (const Session* s = current_locked()) {
+  if (const Stored* s = current_locked()) {
     figures.collecting = s->collecting;
     figures.session_samples = s->sample_count;
   }
@@ -543,7 +541,7 @@ void SessionStore::load_session_locked(const fs::path& directory) {
     log::warning("state dir: ignoring " + directory.string() + " (not a session directory)");
     return;
   }
-  auto s = std::make_unique<Session>();
+  auto s = std::make_unique<Stored>();
   s->id = id;
   s->number = *number;
   s->directory = directory;
@@ -606,34 +604,50 @@ void SessionStore::load_session_locked(const fs::path& directory) {
       set_aside_.push_back(moved ? moved->string() : result_file.string());
     }
   }
-  next_session_number_ = std::max(next_session_number_, s->number + 1);
+  if (s->number < kCounterCeiling)
+    next_session_number_ = std::max(next_session_number_, s->number + 1);
   sessions_.push_back(std::move(s));
 }
 
 void SessionStore::load() {
-  std::lock_guard lock(mutex_);
+  {
+    std::lock_guard lock(mutex_);
+    load_locked();
+  }
+  sync();  // the recovered sessions' session.json
+}
+
+void SessionStore::load_locked() {
   const fs::path sessions_dir = state_dir_ / "sessions";
-  if (auto error = storage::make_directory(sessions_dir)) {
+  if (auto error = storage::make_directory({state_dir_, "sessions"})) {
     storage_failed_locked(*error);
     return;
   }
   std::error_code error;
-  for (const auto& entry : fs::directory_iterator(sessions_dir, error)) {
-    const std::string name = entry.path().filename().string();
-    if (!entry.is_directory() || name.find(".corrupt-") != std::string::npos) continue;
-    load_session_locked(entry.path());
+  // error_code overloads throughout, increment included: a dir that turns unreadable mid-listing
+  // is an error to report, not an exception.
+  for (fs::directory_iterator it(sessions_dir, error), end; !error && it != end;
+       it.increment(error)) {
+    const std::string name = it->path().filename().string();
+    std::error_code type_error;
+    if (!it->is_directory(type_error) || name.find(".corrupt-") != std::string::npos) continue;
+    load_session_locked(it->path());
   }
   if (error) storage_failed_locked("cannot list " + sessions_dir.string() + ": " + error.message());
-  std::sort(sessions_.begin(), sessions_.end(),
-            [](const auto& a, const auto& b) { return a->number < b->number; });
+  // Oldest first by the recorded start (the id's counter breaks ties within one second).
+  std::sort(sessions_.begin(), sessions_.end(), [](const auto& a, const auto& b) {
+    return std::tie(a->started_at, a->number) < std::tie(b->started_at, b->number);
+  });
 
   for (std::size_t index = 0; index < sessions_.size(); ++index) {
-    Session& s = *sessions_[index];
+    Stored& s = *sessions_[index];
     const bool newest = index + 1 == sessions_.size();
     if (!newest && !s.collecting) continue;  // older stopped sessions: metadata is enough
     const fs::path samples_file = s.directory / "samples.csv";
     storage::LoadedSamples loaded = storage::read_samples_csv(samples_file);
-    if (loaded.error && fs::exists(samples_file)) {
+    std::error_code missing;
+    if (loaded.error &&
+        fs::symlink_status(samples_file, missing).type() != fs::file_type::not_found && !missing) {
       // Unreadable (e.g. not a regular file): set it aside like any damaged file.
       const auto moved = storage::set_aside(samples_file);
       log::warning("state dir: " + *loaded.error + "; set aside as " +
@@ -642,6 +656,10 @@ void SessionStore::load() {
     }
     if (loaded.torn_lines > 0) {
       torn_lines_dropped_ += loaded.torn_lines;
+      // Cut from the file too, or every restart would count it again.
+      if (auto cut_error =
+              storage::truncate_file(in_state_dir(s, "samples.csv"), loaded.complete_bytes))
+        storage_failed_locked(*cut_error);
       log::notice("state dir: " + samples_file.string() +
                   ": dropped an unterminated last line (the daemon was stopped mid-write)");
     }
@@ -650,7 +668,7 @@ void SessionStore::load() {
       const auto moved = storage::set_aside(samples_file);
       std::string rewritten = storage::kSamplesHeader;
       for (const auto& sample : loaded.samples) storage::append_sample_line(rewritten, sample);
-      if (auto write_error = storage::write_file_atomic(samples_file, rewritten))
+      if (auto write_error = storage::write_file_atomic(in_state_dir(s, "samples.csv"), rewritten))
         storage_failed_locked(*write_error);
       log::warning("state dir: " + samples_file.string() + " had " +
                    std::to_string(loaded.bad_lines) + " malformed lines; original set aside as " +
@@ -658,7 +676,7 @@ void SessionStore::load() {
       set_aside_.push_back(moved ? moved->string() : samples_file.string());
     }
     s.sample_count = loaded.samples.size();
-    s.samples = std::move(loaded.samples);
+    s.samples.assign(loaded.samples);
     if (s.collecting) {
       // It was collecting when the daemon died: what reached the disk is the session.
       s.collecting = false;
@@ -667,18 +685,17 @@ void SessionStore::load() {
       if (*s.stopped_at < s.started_at) s.stopped_at = s.started_at;
       const double seconds = seconds_between(s.started_at, *s.stopped_at);
       s.rate_hz = seconds > 0 ? static_cast<double>(s.sample_count) / seconds : 0;
-      refresh_coverage_locked(s);
-      persist_session_locked(s);
+      s.refresh_coverage();
+      changed_locked(s);
       log::notice("session " + s.id +
                   " was collecting when the daemon stopped; recovered as "
                   "stopped (daemon_restart) with " +
                   std::to_string(s.sample_count) + " samples");
     } else {
-      refresh_coverage_locked(s);
+      s.refresh_coverage();
     }
     if (!newest) {
       s.samples.clear();
-      s.samples.shrink_to_fit();
     }
   }
 
