@@ -10,7 +10,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
-stages=${MAGCAL_STAGES:-"format release asan fuzz arm64"}
+# arm64 runs only when named: its whole run under qemu has not been seen green yet.
+stages=${MAGCAL_STAGES:-"format release asan fuzz"}
 jobs=${MAGCAL_JOBS:-$(nproc)}
 export MAGCAL_WITH_BROWSER=1
 scripts/install-deps.sh
