@@ -45,6 +45,7 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(Threads REQUIRED)
 
+add_subdirectory(units)
 add_subdirectory(fit)
 add_subdirectory(protocol)
 add_subdirectory(report)

@@ -7,4 +7,4 @@ target_include_directories(magcal_fit PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                       PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 # errno from sqrt/pow is never read; without it the compiler can inline sqrt in the O(N) loops.
 target_compile_options(magcal_fit PRIVATE -fno-math-errno)
-target_link_libraries(magcal_fit PUBLIC Eigen3::Eigen PRIVATE magcal_warnings)
+target_link_libraries(magcal_fit PUBLIC Eigen3::Eigen magcal_units PRIVATE magcal_warnings)

@@ -24,13 +24,16 @@ namespace {
 void print_decode_usage(std::FILE* out) {
   std::fputs(
       "usage: magcal decode [--format binary|ascii|motioncal|auto] [--chip hmc5883l|qmc5883l]\n"
-      "                     [--units counts|ut] FILE|-\n"
+      "                     [--units counts|ut|gauss|mg] [--input-units U] FILE|-\n"
       "Decodes a bridge capture (FILE, or - for stdin) and prints one sample per line, 'x y z'\n"
       "in device axes; the decoder's counters go to stderr as JSON at the end.\n"
       "  --format  what the bridge sends (default auto: detected from the stream)\n"
       "  --chip    the magnetometer, for text formats' overflow markers (binary frames name it)\n"
-      "  --units   counts (default; motioncal: its 0.1 uT integers) or ut (binary: by the\n"
-      "            frame's gain; motioncal: /10; ascii: unchanged)\n"
+      "  --units   counts (default; motioncal: its 0.1 uT integers), ut, gauss or mg (binary:\n"
+      "            each frame by its own gain; motioncal: from 0.1 uT; ascii: from\n"
+      "            --input-units when that is ut, gauss or mg, else unchanged)\n"
+      "  --input-units  what ascii lines carry: counts (default), ut, gauss or mg\n"
+      "The unit of the output goes to stderr with the counters (\"units\").\n"
       "Exit status: 0 samples decoded, 1 none decoded, 2 usage or input error.\n",
       out);
 }
@@ -88,17 +91,19 @@ class OutputBuffer {
   bool failed_ = false;
 };
 
-void print_counters(const protocol::Decoder& decoder) {
+void print_counters(const protocol::Decoder& decoder, const protocol::DecoderOptions& options) {
   const protocol::DecoderCounters& c = decoder.counters();
   std::fprintf(
       stderr,
-      "{\"format\": \"%s\", \"bytes_in\": %llu, \"frames_ok\": %llu, \"bad_crc\": %llu, "
+      "{\"format\": \"%s\", \"units\": \"%s\", \"bytes_in\": %llu, \"frames_ok\": %llu, "
+      "\"bad_crc\": %llu, "
       "\"bad_header\": %llu, \"bytes_discarded\": %llu, \"sequence_gaps\": %llu, "
       "\"sequence_restarts\": %llu, \"overflow\": %llu, \"bad_lines\": %llu, "
       "\"lines_ignored\": %llu}\n",
-      protocol::to_string(decoder.format()), static_cast<unsigned long long>(c.bytes_in),
-      static_cast<unsigned long long>(c.frames_ok), static_cast<unsigned long long>(c.bad_crc),
-      static_cast<unsigned long long>(c.bad_header),
+      protocol::to_string(decoder.format()),
+      protocol::to_string(protocol::output_units(options, decoder.format())),
+      static_cast<unsigned long long>(c.bytes_in), static_cast<unsigned long long>(c.frames_ok),
+      static_cast<unsigned long long>(c.bad_crc), static_cast<unsigned long long>(c.bad_header),
       static_cast<unsigned long long>(c.bytes_discarded),
       static_cast<unsigned long long>(c.sequence_gaps),
       static_cast<unsigned long long>(c.sequence_restarts),
@@ -141,8 +146,15 @@ int run_decode_command(int argc, char** argv) {
     } else if (arg == "--units") {
       const char* v = value("units");
       const auto units = v ? protocol::parse_units(v) : std::nullopt;
-      if (!units) return usage_error("--units needs counts or ut");
+      if (!units || *units == protocol::Units::unknown)
+        return usage_error("--units needs counts, ut, gauss or mg");
       options.units = *units;
+    } else if (arg == "--input-units") {
+      const char* v = value("input-units");
+      const auto units = v ? protocol::parse_units(v) : std::nullopt;
+      if (!units || *units == protocol::Units::unknown)
+        return usage_error("--input-units needs counts, ut, gauss or mg");
+      options.text_units = *units;
     } else if (arg.size() > 1 && arg[0] == '-') {
       return usage_error("unknown option '" + arg + "'");
     } else if (path.empty()) {
@@ -189,7 +201,7 @@ int run_decode_command(int argc, char** argv) {
   }
   if (fd != STDIN_FILENO) ::close(fd);
   out.flush();
-  print_counters(*decoder);
+  print_counters(*decoder, options);
   if (status != 0) return status;
   return decoded > 0 ? 0 : 1;
 }

@@ -45,8 +45,14 @@ constexpr const char* kFitUsage =
     "failing\n"
     "  --format X       json (default), c (C initialisers), ardupilot (COMPASS_* .param file)\n"
     "                   or px4 (param set CAL_MAG0_* lines)\n"
-    "  --units U        unit of the input: counts, ut, gauss or mg. Checks the fitted field\n"
-    "                   magnitude against Earth's and converts the autopilot exports\n"
+    "  --units U        unit of the input (also --input-units): counts, ut, gauss or mg.\n"
+    "                   Checks the fitted field against Earth's; the autopilot exports need\n"
+    "                   ut, gauss or mg\n"
+    "  --driver D       ardupilot/px4: the autopilot driver whose frame to write for,\n"
+    "                   hmc5883l (default) or qmc5883l\n"
+    "  --external       ardupilot/px4: the compass is external (default internal)\n"
+    "  --orient N       ardupilot/px4: ArduPilot Rotation value 0..37 (COMPASS_ORIENT /\n"
+    "                   CAL_MAG0_ROT; internal: the board's orientation), default 0\n"
     "  --seed N         seed for the fit's random parts (default 1; same seed, same result)\n"
     "  --no-outlier-rejection\n"
     "                   use every sample (default: samples far off the ellipsoid are excluded\n"
@@ -63,6 +69,7 @@ struct FitCommandOptions {
   fit::FitOptions fit;
   report::SampleFileOptions file;
   report::ExportFormat format = report::ExportFormat::json;
+  report::ExportOptions export_options;
   std::string input;  // path, or "-" for stdin
   bool help = false;
 };
@@ -134,6 +141,9 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
       options.fit.form = *form;
     } else if (arg == "--field") {
       options.fit.field = parse_positive_number("--field", value());
+      // As magcald's /fit: K scales with 1/field, and outside this a C float cannot hold it.
+      if (*options.fit.field < 1e-3 || *options.fit.field > 1e6)
+        throw UsageError{"--field must be from 0.001 to 1000000"};
     } else if (arg == "--columns") {
       try {
         options.file.columns = report::parse_column_list(value());
@@ -149,7 +159,23 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
       if (!format)
         throw UsageError{"--format '" + text + "' is not one of json, c, ardupilot, px4"};
       options.format = *format;
-    } else if (arg == "--units") {
+    } else if (arg == "--driver") {
+      const std::string text = value();
+      options.export_options.driver = report::parse_driver(text);
+      if (!options.export_options.driver)
+        throw UsageError{"--driver '" + text + "' is not one of hmc5883l, qmc5883l"};
+    } else if (arg == "--external") {
+      no_value();
+      options.export_options.external = true;
+    } else if (arg == "--orient") {
+      const std::string text = value();
+      int orient = -1;
+      const auto [ptr, ec] = std::from_chars(text.data(), text.data() + text.size(), orient);
+      if (ec != std::errc() || ptr != text.data() + text.size() || orient < 0 ||
+          orient > report::kMaxOrientation)
+        throw UsageError{"--orient '" + text + "' is not an ArduPilot Rotation value 0..37"};
+      options.export_options.orient = orient;
+    } else if (arg == "--units" || arg == "--input-units") {
       const std::string text = value();
       const auto units = report::parse_units(text);
       if (!units) throw UsageError{"--units '" + text + "' is not one of counts, ut, gauss, mg"};
@@ -212,7 +238,14 @@ int run(int argc, char** argv) {
   context.skipped_lines = file.skipped_lines;
   context.units = options.fit.units;
   const nlohmann::json result = report::result_to_json(*outcome.result, context);
-  const std::string text = report::render_export(result, options.format);
+  std::string text;
+  try {
+    text = report::render_export(result, options.format, options.export_options);
+  } catch (const report::ExportRefused& refused) {
+    std::fprintf(stderr, "magcal fit: %s: export refused (%s): %s\n", name.c_str(),
+                 refused.code().c_str(), refused.what());
+    return 1;
+  }
   std::fwrite(text.data(), 1, text.size(), stdout);
   return 0;
 }

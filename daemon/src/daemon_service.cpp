@@ -9,6 +9,10 @@
 
 namespace magcal::daemon {
 
+using magcal::conversion_factor;
+using magcal::parse_unit;
+using magcal::to_string;
+using magcal::Unit;
 using nlohmann::json;
 using web::error_reply;
 using web::Reply;
@@ -31,6 +35,10 @@ std::optional<Reply> unknown_key(const json& body, std::initializer_list<const c
   }
   return std::nullopt;
 }
+
+// Range of a target field magnitude in /fit (user's unit).
+constexpr double kMinTargetField = 1e-3;
+constexpr double kMaxTargetField = 1e6;
 
 bool positive_finite(const json& value) {
   return value.is_number() && std::isfinite(value.get<double>()) && value.get<double>() > 0;
@@ -96,10 +104,24 @@ Reply DaemonService::stop_session() {
 
 Reply DaemonService::fit(const json& body) {
   fit::FitOptions options;
-  options.units = fit::FitOptions::Units::counts;  // the decoder hands on raw register counts
+  // The samples are in the device reader's unit (binary frames converted by their own gain).
+  const Unit stored_units = device_.sample_units();
+  options.units = stored_units;
   if (!body.is_null()) {
     if (!body.is_object()) return error_reply(400, "BAD_REQUEST", "the body must be a JSON object");
-    if (auto error = unknown_key(body, {"model", "form", "field"})) return *error;
+    if (auto error = unknown_key(body, {"model", "form", "field", "units"})) return *error;
+    if (body.contains("units") && !body["units"].is_null()) {
+      const auto units =
+          body["units"].is_string() ? parse_unit(body["units"].get<std::string>()) : std::nullopt;
+      if (!units || *units == Unit::unknown)
+        return error_reply(400, "BAD_REQUEST", "units must be ut, gauss, mg or counts");
+      if (!conversion_factor(stored_units, *units))
+        return error_reply(409, "UNITS_UNAVAILABLE",
+                           std::string("the samples are stored in ") + to_string(stored_units) +
+                               " and cannot be converted to " + to_string(*units) +
+                               " (start magcald with --units " + to_string(*units) + ")");
+      options.units = *units;
+    }
     if (body.contains("model") && !body["model"].is_null()) {
       const auto model = body["model"].is_string()
                              ? fit::parse_model(body["model"].get<std::string>())
@@ -115,34 +137,82 @@ Reply DaemonService::fit(const json& body) {
       options.form = *form;
     }
     if (body.contains("field") && !body["field"].is_null()) {
-      if (!positive_finite(body["field"]))
-        return error_reply(400, "BAD_REQUEST", "field must be a positive number");
+      // K scales with 1/field: outside this range its entries leave what a float (the C
+      // export) or the result's 9 significant digits can carry.
+      if (!positive_finite(body["field"]) || body["field"].get<double>() < kMinTargetField ||
+          body["field"].get<double>() > kMaxTargetField)
+        return error_reply(400, "BAD_REQUEST", "field must be a number from 0.001 to 1000000");
       options.field = body["field"].get<double>();
     }
   }
   auto snapshot = store_.snapshot();
   if (!snapshot)
     return error_reply(409, "NO_SESSION", "there is no session to fit; POST /start first");
+  if (options.units != stored_units) {
+    const double factor = *conversion_factor(stored_units, options.units);
+    for (auto& sample : snapshot->samples) sample *= factor;
+  }
   const fit::FitOutcome outcome = fit::fit_calibration(snapshot->samples, options);
   if (!outcome.ok()) return json_reply(422, report::refusal_to_json(*outcome.refusal));
   report::ResultContext context;
-  context.units = report::Units::counts;  // as the fit options above: raw register counts
+  context.units = options.units;
+  context.chip = protocol::to_string(device_.sample_chip());
   json result = report::result_to_json(*outcome.result, context);
   store_.store_result(snapshot->session_id, result, fit::to_string(outcome.result->verdict));
   return json_reply(200, std::move(result));
 }
 
-Reply export_reply(const json& result, const std::optional<std::string>& format) {
+Reply export_reply(const json& result, const std::optional<std::string>& format,
+                   const web::Service::ExportParams& params) {
+  report::ExportOptions options;
+  for (const auto& [name, value] : params) {
+    if (name == "driver") {
+      options.driver = report::parse_driver(value);
+      if (!options.driver)
+        return error_reply(400, "BAD_REQUEST", "driver must be hmc5883l or qmc5883l");
+    } else if (name == "external") {
+      if (value != "true" && value != "false" && value != "1" && value != "0")
+        return error_reply(400, "BAD_REQUEST", "external must be true or false");
+      options.external = value == "true" || value == "1";
+    } else if (name == "orient") {
+      const bool digits = !value.empty() && value.size() <= 3 &&
+                          value.find_first_not_of("0123456789") == std::string::npos;
+      options.orient = digits ? std::stoi(value) : -1;
+      if (options.orient < 0 || options.orient > report::kMaxOrientation)
+        return error_reply(400, "BAD_REQUEST",
+                           "orient must be an ArduPilot Rotation value from 0 to " +
+                               std::to_string(report::kMaxOrientation));
+    }
+  }
   if (!format) return json_reply(200, result);
   const auto export_format = report::parse_export_format(*format);
   if (!export_format)
     return error_reply(400, "BAD_FORMAT", "format must be json, c, ardupilot or px4");
   if (*export_format == report::ExportFormat::json) return json_reply(200, result);
   Reply reply;
-  reply.text = report::render_export(result, *export_format);
+  try {
+    reply.text = report::render_export(result, *export_format, options);
+  } catch (const report::ExportRefused& refused) {
+    return error_reply(422, refused.code(), refused.what());
+  }
   reply.content_type = *export_format == report::ExportFormat::c ? "text/x-c; charset=utf-8"
                                                                  : "text/plain; charset=utf-8";
   return reply;
+}
+
+Reply DaemonService::result_with(const std::string& id, const std::optional<std::string>& format,
+                                 const ExportParams& params) {
+  std::optional<json> stored;
+  if (id.empty()) {
+    stored = store_.latest_result();
+    if (!stored) return error_reply(404, "NO_RESULT", "no fit yet; POST /fit first");
+  } else {
+    if (!store_.session_json(id))
+      return error_reply(404, "NO_SUCH_SESSION", "no session '" + id + "'");
+    stored = store_.session_result(id);
+    if (!stored) return error_reply(404, "NO_RESULT", "session '" + id + "' has no fit yet");
+  }
+  return export_reply(*stored, format, params);
 }
 
 Reply DaemonService::result(const std::optional<std::string>& format) {
@@ -192,7 +262,9 @@ json DaemonService::status() {
 Reply DaemonService::samples() {
   const auto snapshot = store_.snapshot();
   if (!snapshot) return error_reply(404, "NO_SESSION", "there is no session yet");
-  std::string csv = storage::kSamplesHeader;
+  // The header names the unit: "x_uT,y_uT,z_uT" (the stored samples.csv keeps "x,y,z").
+  const std::string unit = to_string(device_.sample_units());
+  std::string csv = "x_" + unit + ",y_" + unit + ",z_" + unit + "\n";
   csv.reserve(csv.size() + snapshot->samples.size() * 24);
   for (const auto& sample : snapshot->samples) storage::append_sample_line(csv, sample);
   Reply reply;

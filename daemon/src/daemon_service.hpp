@@ -20,6 +20,8 @@ class DaemonService final : public web::Service {
   web::Reply stop_session() override;
   web::Reply fit(const nlohmann::json& body) override;
   web::Reply result(const std::optional<std::string>& format) override;
+  web::Reply result_with(const std::string& id, const std::optional<std::string>& format,
+                         const ExportParams& params) override;
   nlohmann::json status() override;
   web::Reply samples() override;
   web::Reply sessions() override;
@@ -36,6 +38,9 @@ class DaemonService final : public web::Service {
 };
 
 // Reply for a stored result in the requested export format (400 for an unknown format).
-web::Reply export_reply(const nlohmann::json& result, const std::optional<std::string>& format);
+// driver/external/orient (web/API.md) shape an autopilot export; a bad one is 400, a
+// calibration the target would refuse 422 with the reason.
+web::Reply export_reply(const nlohmann::json& result, const std::optional<std::string>& format,
+                        const web::Service::ExportParams& params = {});
 
 }  // namespace magcal::daemon

@@ -68,7 +68,7 @@ void DeviceReader::start() {
     error_.reset();
   }
   ever_connected_ = true;
-  decoder_ = protocol::make_decoder({config_.format, config_.chip, protocol::Units::counts});
+  decoder_ = protocol::make_decoder(decoder_options());
   log::info("device " + config_.display_path + " open at " + std::to_string(config_.baud) +
             " baud");
   read_more();
@@ -102,7 +102,7 @@ void DeviceReader::try_open() {
     return;
   }
   stream_.assign(fd);
-  decoder_ = protocol::make_decoder({config_.format, config_.chip, protocol::Units::counts});
+  decoder_ = protocol::make_decoder(decoder_options());
   backoff_ = std::chrono::milliseconds(0);
   last_logged_error_.reset();
   {
@@ -144,6 +144,7 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
       current_counters_ = decoder_->counters();
       detected_format_ = decoder_->format();
       if (!samples_.empty()) last_frame_at_ = now;
+      if (!samples_.empty() && samples_.back().chip) frame_chip_ = samples_.back().chip;
     }
     if (!samples_.empty()) store_.add_samples(samples_, now);
   }
@@ -171,6 +172,25 @@ void DeviceReader::disconnect(const std::string& reason) {
   last_logged_error_.reset();
   backoff_ = std::chrono::milliseconds(0);
   schedule_reopen();
+}
+
+protocol::DecoderOptions DeviceReader::decoder_options() const {
+  protocol::DecoderOptions options;
+  options.format = config_.format;
+  options.chip = config_.chip;
+  options.units = config_.units;
+  options.text_units = config_.input_units;
+  return options;
+}
+
+protocol::Units DeviceReader::sample_units() const {
+  std::lock_guard lock(status_mutex_);
+  return protocol::output_units(decoder_options(), detected_format_);
+}
+
+protocol::Chip DeviceReader::sample_chip() const {
+  std::lock_guard lock(status_mutex_);
+  return frame_chip_.value_or(config_.chip);
 }
 
 DeviceStatus DeviceReader::status() const {

@@ -30,6 +30,8 @@ struct DeviceConfig {
   int baud = 115200;
   protocol::Format format = protocol::Format::automatic;
   protocol::Chip chip = protocol::Chip::hmc5883l;
+  protocol::Units units = protocol::Units::microtesla;    // what samples are handed on in
+  protocol::Units input_units = protocol::Units::counts;  // what ascii lines carry
   std::chrono::milliseconds reconnect_max{2000};
   std::chrono::milliseconds stale_after{2000};
 };
@@ -63,6 +65,11 @@ class DeviceReader {
   void stop();
   // Thread-safe snapshot for /status and /metrics.
   DeviceStatus status() const;
+  // The unit of the samples handed to the store (protocol::output_units of the format being
+  // decoded): the configured unit, except ascii lines kept in their declared one.
+  protocol::Units sample_units() const;
+  // The chip named by the last binary frame, else the configured one (the exports' driver).
+  protocol::Chip sample_chip() const;
   // Logs stale transitions (called by the housekeeping timer).
   void check_stale();
 
@@ -72,6 +79,7 @@ class DeviceReader {
   void read_more();
   void on_read(const boost::system::error_code& error, std::size_t bytes);
   void disconnect(const std::string& reason);
+  protocol::DecoderOptions decoder_options() const;
 
   boost::asio::io_context& io_;
   const DeviceConfig config_;
@@ -96,6 +104,7 @@ class DeviceReader {
   protocol::DecoderCounters base_counters_;     // sum over finished connections
   protocol::DecoderCounters current_counters_;  // this connection's decoder
   protocol::Format detected_format_;
+  std::optional<protocol::Chip> frame_chip_;  // chip id of the last binary frame
 };
 
 protocol::DecoderCounters operator+(const protocol::DecoderCounters& a,

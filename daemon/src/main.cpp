@@ -144,6 +144,8 @@ int run(const Options& options) {
   device_config.baud = options.baud;
   device_config.format = options.format;
   device_config.chip = options.chip;
+  device_config.units = options.units;
+  device_config.input_units = options.input_units;
   device_config.reconnect_max = options.reconnect_max;
   device_config.stale_after = options.stale_after;
   if (is_sim(options.device)) {

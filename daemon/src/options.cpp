@@ -67,6 +67,20 @@ const std::map<std::string, Setter>& setters() {
          if (!chip) throw std::invalid_argument("expected hmc5883l or qmc5883l");
          o.chip = *chip;
        }},
+      {"units",
+       [](Options& o, const std::string& v) {
+         const auto units = protocol::parse_units(v);
+         if (!units || *units == protocol::Units::unknown)
+           throw std::invalid_argument("expected ut, gauss, mg or counts");
+         o.units = *units;
+       }},
+      {"input-units",
+       [](Options& o, const std::string& v) {
+         const auto units = protocol::parse_units(v);
+         if (!units || *units == protocol::Units::unknown)
+           throw std::invalid_argument("expected counts, ut, gauss or mg");
+         o.input_units = *units;
+       }},
       {"listen",
        [](Options& o, const std::string& v) {
          const auto colon = v.rfind(':');
@@ -201,6 +215,9 @@ them over HTTP (see README.md, "Running magcald").
   --baud N                     serial speed (default 115200)
   --format F                   auto, binary, ascii, motioncal (default auto)
   --chip C                     hmc5883l or qmc5883l (default hmc5883l)
+  --units U                    unit samples are stored and fitted in: ut (default), gauss, mg,
+                               or counts (binary frames are converted by their own gain)
+  --input-units U              what ascii lines carry: counts (default), ut, gauss or mg
   --listen HOST:PORT           HTTP address (default 127.0.0.1:8750; beyond loopback needs --token-file)
   --token-file FILE            bearer token for the HTTP API (first line of FILE)
   --state-dir DIR              sessions, samples and results (default /var/lib/magcal)

@@ -19,6 +19,10 @@ struct Options {
   int baud = 115200;           // serial speed, bits/s
   protocol::Format format = protocol::Format::automatic;
   protocol::Chip chip = protocol::Chip::hmc5883l;
+  // Samples are stored and fitted in this unit (binary frames converted by their own gain).
+  protocol::Units units = protocol::Units::microtesla;
+  // What an ascii line's numbers are in (a text line carries no gain): kept as declared.
+  protocol::Units input_units = protocol::Units::counts;
   std::string listen_host = "127.0.0.1";
   int listen_port = 8750;  // 0 = any free port (tests read it from the log)
   std::string state_dir = "/var/lib/magcal";

@@ -38,7 +38,7 @@ struct StartRequest {
 
 struct FitSnapshot {
   std::string session_id;
-  std::vector<Eigen::Vector3d> samples;  // raw samples, counts
+  std::vector<Eigen::Vector3d> samples;  // in the device reader's sample_units()
 };
 
 // Figures for /metrics.

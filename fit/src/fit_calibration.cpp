@@ -532,23 +532,11 @@ CandidateOutcome fit_model(const std::vector<Eigen::Vector3d>& samples, Model mo
                       ": soft iron this strong is unusual; check for magnetised parts next to "
                       "the sensor");
   }
-  double unit_per_microtesla = 0;
-  switch (options.units) {
-    case FitOptions::Units::microtesla:
-      unit_per_microtesla = 1.0;
-      break;
-    case FitOptions::Units::gauss:
-      unit_per_microtesla = 0.01;  // 1 G = 100 uT
-      break;
-    case FitOptions::Units::milligauss:
-      unit_per_microtesla = 10.0;  // 1 mG = 0.1 uT
-      break;
-    case FitOptions::Units::counts:
-    case FitOptions::Units::unknown:
-      break;
-  }
-  if (unit_per_microtesla > 0) {
-    const double field_ut = r.field_radius / unit_per_microtesla;
+  // The units table (magcal/units.hpp) has the factors; counts and unknown have none.
+  const std::optional<double> unit_per_microtesla =
+      conversion_factor(Unit::microtesla, options.units);
+  if (unit_per_microtesla) {
+    const double field_ut = r.field_radius / *unit_per_microtesla;
     if (field_ut < kEarthFieldMinMicrotesla || field_ut > kEarthFieldMaxMicrotesla) {
       raise_verdict(r, Verdict::marginal, "FIELD_OUT_OF_RANGE",
                     "the fitted field is " + fixed(field_ut, 1) + " uT, outside Earth's " +

@@ -150,11 +150,13 @@ class BinaryDecoder final : public Decoder {
       return true;
     }
     Sample sample;
-    const double scale = units_ == Units::microtesla ? 100.0 / *lsb_per_g : 1.0;  // 1 G = 100 uT
+    // This frame's own gain: a gain change mid-stream converts correctly from the next frame.
+    const double scale = counts_factor(*lsb_per_g, units_).value_or(1.0);
     sample.x = x * scale;
     sample.y = y * scale;
     sample.z = z * scale;
     sample.sequence = static_cast<std::uint32_t>((frame[4] << 8) | frame[5]);
+    sample.chip = chip;
     out.push_back(sample);
     ++counters_.frames_ok;
     return true;

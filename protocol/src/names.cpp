@@ -38,10 +38,6 @@ const char* to_string(Chip chip) {
   return chip == Chip::qmc5883l ? "qmc5883l" : "hmc5883l";
 }
 
-const char* to_string(Units units) {
-  return units == Units::microtesla ? "ut" : "counts";
-}
-
 std::optional<Format> parse_format(const std::string& text) {
   if (text == "binary") return Format::binary;
   if (text == "ascii") return Format::ascii;
@@ -56,10 +52,17 @@ std::optional<Chip> parse_chip(const std::string& text) {
   return std::nullopt;
 }
 
-std::optional<Units> parse_units(const std::string& text) {
-  if (text == "counts") return Units::counts;
-  if (text == "ut" || text == "uT" || text == "microtesla") return Units::microtesla;
-  return std::nullopt;
+Units output_units(const DecoderOptions& options, Format detected) {
+  if (detected == Format::ascii) {
+    // An ascii line is converted only between physical units; counts stay counts.
+    return conversion_factor(options.text_units, options.units) ? options.units
+                                                                : options.text_units;
+  }
+  if (detected == Format::motioncal && options.units != Units::counts &&
+      !is_physical(options.units))
+    return Units::counts;
+  if (detected == Format::binary && !is_physical(options.units)) return Units::counts;
+  return options.units;
 }
 
 std::uint8_t chip_id(Chip chip) {

@@ -198,7 +198,11 @@ enum class LineResult { sample, ignored, bad };
 
 class TextDecoder : public Decoder {
  public:
-  explicit TextDecoder(const DecoderOptions& options) : options_(options) {}
+  explicit TextDecoder(const DecoderOptions& options)
+      : options_(options),
+        // An ascii line's numbers are in the declared text_units: converted only between
+        // physical units (output_units() in names.cpp follows the same rule).
+        ascii_scale_(conversion_factor(options.text_units, options.units).value_or(1.0)) {}
 
   void feed(const std::uint8_t* data, std::size_t size, std::vector<Sample>& out) final {
     counters_.bytes_in += size;
@@ -241,6 +245,7 @@ class TextDecoder : public Decoder {
   virtual LineResult parse_line(std::string_view line, double xyz[3]) const = 0;
 
   const DecoderOptions options_;
+  const double ascii_scale_;
 
  private:
   // How much of the current line has been seen.
@@ -274,16 +279,18 @@ class TextDecoder : public Decoder {
       ++counters_.overflow;
       return;
     }
+    const double scale = options_.format == Format::ascii ? ascii_scale_ : 1.0;
     Sample sample;
-    sample.x = xyz[0];
-    sample.y = xyz[1];
-    sample.z = xyz[2];
+    sample.x = xyz[0] * scale;
+    sample.y = xyz[1] * scale;
+    sample.z = xyz[2] * scale;
     out.push_back(sample);
     ++counters_.frames_ok;
   }
 
   bool is_overflow(const double xyz[3]) const {
     if (options_.format != Format::ascii) return false;  // motioncal carries uT, not counts
+    if (is_physical(options_.text_units)) return false;  // declared a field, not raw counts
     for (int k = 0; k < 3; ++k) {
       // Raw counts printed by a sketch: the chip's overflow markers, as in the binary decoder.
       if (options_.chip == Chip::hmc5883l && xyz[k] == -4096.0) return true;
@@ -340,7 +347,8 @@ class MotionCalDecoder final : public TextDecoder {
       if (!parse_field_int(rest.substr(0, comma), fields[k])) return LineResult::bad;
       rest = comma == std::string_view::npos ? std::string_view() : rest.substr(comma + 1);
     }
-    const double scale = options_.units == Units::microtesla ? 0.1 : 1.0;
+    // MotionCal's integers are 0.1 uT each; counts keeps them as sent.
+    const double scale = conversion_factor(Units::microtesla, options_.units).value_or(10.0) * 0.1;
     for (int k = 0; k < 3; ++k) xyz[k] = fields[6 + k] * scale;
     return LineResult::sample;
   }

@@ -1,21 +1,39 @@
-// Exports of a stored result JSON: firmware C initialisers and autopilot parameters.
+// Exports of a stored result JSON: firmware C initialisers and autopilot parameters, each in
+// the frame and units its target applies them in.
 //
-// Conventions (read from the autopilots' sources):
-// - ArduPilot, libraries/AP_Compass/AP_Compass_Backend.cpp, correct_field(): the driver hands
-//   the field in milligauss, then `mag += offsets; mag = mat * mag;` with
+// What the autopilots do with a reading (read from their sources):
+// - ArduPilot. The driver changes the datasheet axes and scales to milligauss:
+//   AP_Compass_HMC5843::_read_sample gives (-x, y, -z) at 1000/1090 mG per count (it sets the
+//   chip to 1.3 Ga itself), AP_Compass_QMC5883L::timer gives (-x, y, -z) at 1000/3000 mG per count
+//   (8 G range); both then rotate by ROTATION_YAW_90 when the compass is external.
+//   AP_Compass_Backend::accumulate_sample then calls rotate_field (COMPASS_ORIENT for an external
+//   compass, AHRS_ORIENTATION for an internal one) and only then correct_field:
+//   `mag += offsets; mag *= scale_factor (COMPASS_SCALE); mag = mat * mag;` with
 //   mat = [[DIA_X, ODI_X, ODI_Y], [ODI_X, DIA_Y, ODI_Z], [ODI_Y, ODI_Z, DIA_Z]].
-//   So field = M (raw + OFS): OFS = -b (in mG) and M symmetric. Its calibrator keeps the
-//   field's magnitude (it fits a radius; CompassCalibrator's fit_acceptable() wants DIA within
-//   0.2..5), so M is normalised to keep |field| = field_radius rather than 1.
-// - PX4, src/lib/sensor_calibration/Magnetometer.hpp Correct() and Magnetometer.cpp
-//   ParametersUpdate(): corrected = S (raw - OFF), raw in gauss (msg/SensorMag.msg: "magnetic
-//   field ... in Gauss"), S = [[XSCALE, XODIAG, YODIAG], [XODIAG, YSCALE, ZODIAG],
-//   [YODIAG, ZODIAG, ZSCALE]]. So OFF = +b (in gauss) and S the same normalised symmetric matrix.
+//   So in the rotated frame T m: field = M (T m + OFS) with OFS = -T b (mG), M = T A T^T.
+//   CompassCalibrator::fit_acceptable() accepts DIA in (0.2, 5), |ODI| < 1, |OFS| below
+//   COMPASS_OFFS_MAX (default 1800 mG) and a field radius in (150, 950) mG; COMPASS_SCALE is
+//   only applied within 0.85..1.4, so 1 is written over any leftover value.
+// - PX4. The driver remaps and publishes gauss: HMC5883::collect gives (-y, x, z) for an
+//   external and (y, -x, z) for an internal sensor at its default 1.9 Ga (1/820 G per count);
+//   QMC5883L::RunImpl gives (x, -y, -z) at +-2 G (1/12000 G per count).
+//   calibration::Magnetometer::Correct applies `_rotation * (_scale * (data - _offset))`:
+//   the correction works in the driver's frame D m, the rotation (CAL_MAG0_ROT for an external
+//   sensor; SENS_BOARD_ROT for an internal one, whose CAL_MAG0_ROT PX4 forces to -1) after it.
+//   So OFF = D b (gauss), S = D A D^T.
+// Here A = K_sym * field_radius / target_field: the symmetric soft-iron matrix, scaled so the
+// field keeps its magnitude as both calibrators do (they fit a radius), and b the hard iron, in
+// datasheet axes and physical units.
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
+#include <initializer_list>
+#include <limits>
 #include <string>
 
 #include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
 #include <Eigen/LU>
 
 #include "magcal/report/report.hpp"
@@ -118,25 +136,6 @@ std::string number_text(double value) {
   return text;
 }
 
-bool units_known(Units units) {
-  return units == Units::microtesla || units == Units::gauss || units == Units::milligauss;
-}
-
-// Multiplier from the input unit to milligauss (1 gauss = 1000 mG = 100 uT); 1 when unknown.
-double to_milligauss(Units units) {
-  switch (units) {
-    case Units::microtesla:
-      return 10.0;
-    case Units::gauss:
-      return 1000.0;
-    case Units::milligauss:
-    case Units::counts:
-    case Units::unknown:
-      return 1.0;
-  }
-  return 1.0;
-}
-
 std::string unit_phrase(Units units) {
   switch (units) {
     case Units::counts:
@@ -169,36 +168,167 @@ std::string header_comment(const StoredCalibration& cal, const json& result, con
   return out;
 }
 
-std::string counts_warning(Units units, const char* prefix, const char* wanted_unit) {
-  if (units_known(units)) return {};
-  return std::string(prefix) + "WARNING: the input was in " +
-         (units == Units::counts ? "raw counts" : "unknown units") +
-         ", so the offsets below are in those units, NOT " + wanted_unit + ".\n" + prefix +
-         "Multiply them by the driver's " + wanted_unit +
-         " per count (its gain setting, e.g. HMC5883L at +-1.3 Ga: 1/1090 gauss per count)\n" +
-         prefix + "before loading, or fit again with --units. The matrix is unitless.\n";
+// Degrees of roll, pitch and yaw of each ArduPilot Rotation enum value, as AP_Math/rotations.h
+// names them (ROTATION_ROLL_90_YAW_45 = 17 ...); PX4's rotation.h rot_lookup has the same rows.
+struct Euler {
+  double roll, pitch, yaw;
+};
+constexpr std::array<Euler, kMaxOrientation + 1> kRotations = {{
+    {0, 0, 0},     {0, 0, 45},    {0, 0, 90},    {0, 0, 135},   {0, 0, 180},   {0, 0, 225},
+    {0, 0, 270},   {0, 0, 315},   {180, 0, 0},   {180, 0, 45},  {180, 0, 90},  {180, 0, 135},
+    {0, 180, 0},   {180, 0, 225}, {180, 0, 270}, {180, 0, 315}, {90, 0, 0},    {90, 0, 45},
+    {90, 0, 90},   {90, 0, 135},  {270, 0, 0},   {270, 0, 45},  {270, 0, 90},  {270, 0, 135},
+    {0, 90, 0},    {0, 270, 0},   {0, 180, 90},  {0, 180, 270}, {90, 90, 0},   {180, 90, 0},
+    {270, 90, 0},  {90, 180, 0},  {270, 180, 0}, {90, 270, 0},  {180, 270, 0}, {270, 270, 0},
+    {90, 180, 90}, {90, 0, 270},
+}};
+
+// R = Rz(yaw) Ry(pitch) Rx(roll), as ArduPilot's Matrix3::from_euler and PX4's Dcm(Eulerf).
+Eigen::Matrix3d rotation_matrix(int orient) {
+  if (orient < 0 || orient > kMaxOrientation) {
+    throw std::invalid_argument("orient must be an ArduPilot Rotation value from 0 to " +
+                                std::to_string(kMaxOrientation));
+  }
+  const Euler& e = kRotations[static_cast<std::size_t>(orient)];
+  constexpr double kDegree = 3.14159265358979323846 / 180;
+  const auto exact = [](double v) { return std::abs(v) < 1e-15 ? 0.0 : v; };  // no -0, no 6e-17
+  const Eigen::Matrix3d r = (Eigen::AngleAxisd(e.yaw * kDegree, Eigen::Vector3d::UnitZ()) *
+                             Eigen::AngleAxisd(e.pitch * kDegree, Eigen::Vector3d::UnitY()) *
+                             Eigen::AngleAxisd(e.roll * kDegree, Eigen::Vector3d::UnitX()))
+                                .toRotationMatrix();
+  return r.unaryExpr(exact);
+}
+
+Eigen::Matrix3d axes(std::initializer_list<double> rows) {
+  Eigen::Matrix3d m;
+  auto it = rows.begin();
+  for (Eigen::Index r = 0; r < 3; ++r)
+    for (Eigen::Index c = 0; c < 3; ++c) m(r, c) = *it++;
+  return m;
+}
+
+// One row per autopilot driver: its axis change of the datasheet axes, the gain it sets, and
+// the sources they are read from (the file's top comment).
+struct DriverFacts {
+  Driver driver;
+  const char* name;
+  Eigen::Matrix3d ardupilot_axes;  // (-x, y, -z) for both chips
+  const char* ardupilot_range;     // the gain the ArduPilot driver sets
+  Eigen::Matrix3d px4_external;    // HMC5883::collect external / QMC5883L::RunImpl
+  Eigen::Matrix3d px4_internal;
+  const char* px4_range;
+};
+
+const std::array<DriverFacts, 2>& driver_table() {
+  static const std::array<DriverFacts, 2> table = {{
+      {Driver::hmc5883l, "hmc5883l", axes({-1, 0, 0, 0, 1, 0, 0, 0, -1}),
+       "1.3 Ga, 1090 LSB/G (1000/1090 mG per count)", axes({0, -1, 0, 1, 0, 0, 0, 0, 1}),
+       axes({0, 1, 0, -1, 0, 0, 0, 0, 1}), "1.9 Ga, 820 LSB/G (1/820 G per count)"},
+      {Driver::qmc5883l, "qmc5883l", axes({-1, 0, 0, 0, 1, 0, 0, 0, -1}),
+       "8 G, 3000 LSB/G (1000/3000 mG per count)", axes({1, 0, 0, 0, -1, 0, 0, 0, -1}),
+       axes({1, 0, 0, 0, -1, 0, 0, 0, -1}), "2 G, 12000 LSB/G (1/12000 G per count)"},
+  }};
+  return table;
+}
+
+const DriverFacts& facts(Driver driver) {
+  for (const DriverFacts& row : driver_table())
+    if (row.driver == driver) return row;
+  return driver_table()[0];
+}
+
+// ArduPilot's acceptance limits (CompassCalibrator::fit_acceptable, Compass OFFS_MAX default).
+constexpr double kArduPilotDiagMin = 0.2;
+constexpr double kArduPilotDiagMax = 5.0;
+constexpr double kArduPilotOffdiagMax = 1.0;    // "absolute of sine/cosine output cannot be > 1"
+constexpr double kArduPilotOffsetMaxMg = 1800;  // AP_COMPASS_OFFSETS_MAX_DEFAULT
+constexpr double kArduPilotRadiusMinMg = 150;   // FIELD_RADIUS_MIN: "Earth's ... 250-850 mG"
+constexpr double kArduPilotRadiusMaxMg = 950;   // FIELD_RADIUS_MAX
+
+// A calibration in datasheet axes and one physical unit, ready for an autopilot.
+struct PhysicalCalibration {
+  Eigen::Vector3d b;             // hard iron, target unit
+  Eigen::Matrix3d A;             // symmetric, unitless: field = A (m - b), |field| ~ field_radius
+  double field_radius = 0;       // target unit
+  double form_rotation_deg = 0;  // rotation an upper-triangular K carries (dropped here)
+};
+
+PhysicalCalibration physical(const StoredCalibration& cal, Unit target, const char* who) {
+  const std::optional<double> factor = conversion_factor(cal.units, target);
+  if (!factor || !is_physical(cal.units)) {
+    throw ExportRefused("UNITS_NOT_PHYSICAL",
+                        std::string("the result is in ") + to_string(cal.units) + "; " + who +
+                            " needs a field in " + to_string(target) +
+                            ": fit samples in uT, gauss or mG (the daemon converts binary "
+                            "frames by their gain; `magcal fit --units`)");
+  }
+  PhysicalCalibration out;
+  const Eigen::Matrix3d k_sym = symmetric_soft_iron(cal.K);
+  out.b = cal.b * *factor;
+  out.A = k_sym * (cal.field_radius / cal.target_field);
+  out.field_radius = cal.field_radius * *factor;
+  // K = Q K_sym: Q is the rotation the upper form adds; its angle from trace(Q) = 1 + 2 cos.
+  const Eigen::Matrix3d q = cal.K * k_sym.inverse();
+  const double cosine = std::clamp((q.trace() - 1) / 2, -1.0, 1.0);
+  out.form_rotation_deg = std::acos(cosine) * 180 / 3.14159265358979323846;
+  return out;
+}
+
+Driver driver_for(const ExportOptions& options, const json& result) {
+  if (options.driver) return *options.driver;
+  if (result.contains("chip") && result.at("chip").is_string()) {
+    if (auto chip = parse_driver(result.at("chip").get<std::string>())) return *chip;
+  }
+  return Driver::hmc5883l;
+}
+
+std::string form_note(const StoredCalibration& cal, const PhysicalCalibration& p,
+                      const char* prefix) {
+  if (cal.form != "upper") return {};
+  return std::string(prefix) + "form upper: K = Q K_sym carries a rotation of " +
+         number_text(std::round(p.form_rotation_deg * 1000) / 1000) + " deg that\n" + prefix +
+         "an autopilot's symmetric matrix cannot hold. This file uses K_sym (the same\n" + prefix +
+         "ellipsoid), so its field differs from the C export's by that rotation.\n";
 }
 
 std::string render_c(const StoredCalibration& cal, const json& result) {
   std::string out = "/*\n";
   out += header_comment(cal, result, " * ");
-  out +=
-      " * Apply to a raw sample m (in " + unit_phrase(cal.units) + "):  c = K (m - b), that is\n";
+  out += " * Units: mag_b and m in " + unit_phrase(cal.units) +
+         "; mag_K unitless. Axes: the chip's datasheet axes.\n";
+  out += " * Form " + cal.form +
+         (cal.form == "upper" ? " (upper-triangular K: it also rotates the field; the autopilot\n"
+                                " * exports use the symmetric K of the same ellipsoid instead).\n"
+                              : " (symmetric K: adds no rotation).\n");
+  out += " * Apply to a raw sample m:  c = K (m - b), that is\n";
   out += " *   c[i] = sum over j of mag_K[i][j] * (m[j] - mag_b[j])\n";
   out += " * |c| is about " + number_text(cal.target_field) +
          " where the field is as strong as at the calibration site\n * (fitted field radius " +
          number_text(cal.field_radius) + ", " + unit_phrase(cal.units) + ").\n";
-  if (!units_known(cal.units)) {
+  if (!is_physical(cal.units)) {
     out += " * mag_b is in " + unit_phrase(cal.units) +
            ": recalibrate if the sensor's gain setting changes.\n";
   }
   out += " */\n";
-  out += "const float mag_b[3] = {" + number_text(cal.b[0]) + "f, " + number_text(cal.b[1]) +
-         "f, " + number_text(cal.b[2]) + "f};\n";
+  // A C float holds magnitudes up to FLT_MAX; a bigger literal is not a float at all. Checked
+  // in reading order, before anything is printed.
+  const auto check = [](double value, const std::string& name) {
+    if (!(std::abs(value) <= static_cast<double>(std::numeric_limits<float>::max()))) {
+      throw ExportRefused("NOT_A_FLOAT", name + " = " + number_text(value) +
+                                             " is beyond what a C float holds (3.4e38)");
+    }
+  };
+  for (Eigen::Index i = 0; i < 3; ++i) check(cal.b[i], "b[" + std::to_string(i) + "]");
+  for (Eigen::Index r = 0; r < 3; ++r)
+    for (Eigen::Index c = 0; c < 3; ++c)
+      check(cal.K(r, c), "K[" + std::to_string(r) + "][" + std::to_string(c) + "]");
+  const auto literal = [](double value) { return number_text(value) + "f"; };
+  out += "const float mag_b[3] = {" + literal(cal.b[0]) + ", " + literal(cal.b[1]) + ", " +
+         literal(cal.b[2]) + "};\n";
   out += "const float mag_K[3][3] = {\n";
   for (Eigen::Index r = 0; r < 3; ++r) {
-    out += "    {" + number_text(cal.K(r, 0)) + "f, " + number_text(cal.K(r, 1)) + "f, " +
-           number_text(cal.K(r, 2)) + "f},\n";
+    out += "    {" + literal(cal.K(r, 0)) + ", " + literal(cal.K(r, 1)) + ", " +
+           literal(cal.K(r, 2)) + "},\n";
   }
   out += "};\n";
   return out;
@@ -215,28 +345,63 @@ std::string param_line_ardupilot(const char* name, double value) {
   return std::string(name) + "," + number_text(value) + "\n";
 }
 
-std::string render_ardupilot(const StoredCalibration& cal, const json& result) {
-  const AutopilotCalibration ap = autopilot_from(cal);
-  const double scale = to_milligauss(cal.units);
-  const Eigen::Vector3d ofs = -ap.offset * scale;  // ArduPilot adds OFS to the raw field
-  const Eigen::Matrix3d& m = ap.matrix;
+void check_ardupilot_limits(const Eigen::Vector3d& ofs, const Eigen::Matrix3d& m,
+                            double radius_mg) {
+  const char* axis[] = {"X", "Y", "Z"};
+  for (Eigen::Index i = 0; i < 3; ++i) {
+    if (!(m(i, i) > kArduPilotDiagMin && m(i, i) < kArduPilotDiagMax))
+      throw ExportRefused("ARDUPILOT_LIMITS",
+                          std::string("COMPASS_DIA_") + axis[i] + " = " + number_text(m(i, i)) +
+                              " is outside ArduPilot's 0.2..5 (CompassCalibrator::fit_acceptable)");
+    if (!(std::abs(ofs[i]) < kArduPilotOffsetMaxMg))
+      throw ExportRefused("ARDUPILOT_LIMITS",
+                          std::string("COMPASS_OFS_") + axis[i] + " = " + number_text(ofs[i]) +
+                              " mG is beyond COMPASS_OFFS_MAX's default 1800 mG");
+  }
+  const double odi[] = {m(0, 1), m(0, 2), m(1, 2)};
+  for (int i = 0; i < 3; ++i) {
+    if (!(std::abs(odi[i]) < kArduPilotOffdiagMax))
+      throw ExportRefused("ARDUPILOT_LIMITS", std::string("COMPASS_ODI_") + axis[i] + " = " +
+                                                  number_text(odi[i]) +
+                                                  " is not within ArduPilot's |ODI| < 1");
+  }
+  if (!(radius_mg > kArduPilotRadiusMinMg && radius_mg < kArduPilotRadiusMaxMg))
+    throw ExportRefused("ARDUPILOT_LIMITS",
+                        "the field radius " + number_text(radius_mg) +
+                            " mG is outside ArduPilot's 150..950 mG (FIELD_RADIUS_MIN/MAX)");
+}
+
+std::string render_ardupilot(const StoredCalibration& cal, const json& result,
+                             const ExportOptions& options) {
+  const PhysicalCalibration p = physical(cal, Unit::milligauss, "ArduPilot");
+  const Driver driver = driver_for(options, result);
+  const DriverFacts& f = facts(driver);
+  // Datasheet axes -> the frame correct_field works in: driver axes, YAW_90 when external,
+  // then COMPASS_ORIENT (external) or AHRS_ORIENTATION (internal).
+  const Eigen::Matrix3d t = rotation_matrix(options.orient) *
+                            (options.external ? rotation_matrix(2) : Eigen::Matrix3d::Identity()) *
+                            f.ardupilot_axes;
+  const Eigen::Vector3d ofs = -(t * p.b);  // ArduPilot adds OFS
+  const Eigen::Matrix3d m = t * p.A * t.transpose();
+  check_ardupilot_limits(ofs, m, p.field_radius);
   std::string out;
   out += header_comment(cal, result, "# ");
   out +=
       "# ArduPilot parameters (Mission Planner .param file, NAME,VALUE) for the first compass;\n";
-  out += "# use COMPASS_OFS2_/DIA2_/ODI2_ for the second. Assumes COMPASS_SCALE 1 (or unset).\n";
-  out += "# ArduPilot applies field = M (raw + OFS), raw in milligauss, with\n";
-  out += "# M = [[DIA_X, ODI_X, ODI_Y], [ODI_X, DIA_Y, ODI_Z], [ODI_Y, ODI_Z, DIA_Z]]\n";
-  out += "# (AP_Compass_Backend::correct_field). Here OFS = -b and M = K_sym * field_radius, the\n";
-  out += "# symmetric soft-iron matrix scaled so the field keeps its magnitude.\n";
-  out += counts_warning(cal.units, "# ", "milligauss");
-  for (Eigen::Index i = 0; i < 3; ++i) {
-    if (m(i, i) < 0.2 || m(i, i) > 5.0) {
-      out += "# NOTE: a DIA value is outside 0.2..5, which ArduPilot's own calibrator rejects;\n";
-      out += "# check the fit before flying.\n";
-      break;
-    }
-  }
+  out += "# use COMPASS_OFS2_/DIA2_/ODI2_/SCALE2/ORIENT2/EXTERN2 for the second.\n";
+  out +=
+      std::string("# Frame: the ") + f.name + " driver (" + f.ardupilot_range + ", axes " +
+      "(-x, y, -z) of the datasheet's)" +
+      (options.external ? ", external (ROTATION_YAW_90)" : ", internal") + ", orientation " +
+      std::to_string(options.orient) +
+      (options.external ? " (COMPASS_ORIENT)" : " (the board's AHRS_ORIENTATION, not set here)") +
+      ".\n";
+  out += "# ArduPilot applies field = M (raw + OFS) * COMPASS_SCALE after that rotation, raw in\n";
+  out +=
+      "# milligauss, M = [[DIA_X, ODI_X, ODI_Y], [ODI_X, DIA_Y, ODI_Z], [ODI_Y, ODI_Z, DIA_Z]]\n";
+  out += "# (AP_Compass_Backend::correct_field). OFS in mG; |field| ~ " +
+         number_text(p.field_radius) + " mG.\n";
+  out += form_note(cal, p, "# ");
   out += param_line_ardupilot("COMPASS_OFS_X", ofs[0]);
   out += param_line_ardupilot("COMPASS_OFS_Y", ofs[1]);
   out += param_line_ardupilot("COMPASS_OFS_Z", ofs[2]);
@@ -246,6 +411,9 @@ std::string render_ardupilot(const StoredCalibration& cal, const json& result) {
   out += param_line_ardupilot("COMPASS_ODI_X", m(0, 1));
   out += param_line_ardupilot("COMPASS_ODI_Y", m(0, 2));
   out += param_line_ardupilot("COMPASS_ODI_Z", m(1, 2));
+  out += "COMPASS_SCALE,1\n";
+  out += "COMPASS_EXTERNAL," + std::string(options.external ? "1" : "0") + "\n";
+  if (options.external) out += "COMPASS_ORIENT," + std::to_string(options.orient) + "\n";
   return out;
 }
 
@@ -253,21 +421,36 @@ std::string param_line_px4(const char* name, double value) {
   return std::string("param set ") + name + " " + number_text(value) + "\n";
 }
 
-std::string render_px4(const StoredCalibration& cal, const json& result) {
-  const AutopilotCalibration ap = autopilot_from(cal);
-  const double scale = to_milligauss(cal.units) / 1000.0;  // to gauss
-  const Eigen::Vector3d off = ap.offset * (units_known(cal.units) ? scale : 1.0);
-  const Eigen::Matrix3d& s = ap.matrix;
+std::string render_px4(const StoredCalibration& cal, const json& result,
+                       const ExportOptions& options) {
+  const PhysicalCalibration p = physical(cal, Unit::gauss, "PX4");
+  const Driver driver = driver_for(options, result);
+  const DriverFacts& f = facts(driver);
+  (void)rotation_matrix(options.orient);  // validates the value; PX4 rotates after correcting
+  const Eigen::Matrix3d d = options.external ? f.px4_external : f.px4_internal;
+  const Eigen::Vector3d off = d * p.b;  // PX4 subtracts OFF
+  const Eigen::Matrix3d s = d * p.A * d.transpose();
+  for (Eigen::Index i = 0; i < 3; ++i) {
+    if (!(s(i, i) > 0))
+      throw ExportRefused("PX4_LIMITS", "a CAL_MAG0_*SCALE would not be positive");
+  }
   std::string out;
   out += header_comment(cal, result, "# ");
   out += "# PX4 parameters for the first magnetometer calibration slot: paste into the PX4 shell\n";
   out += "# (MAVLink console). CAL_MAG0_ID must hold the sensor's device id.\n";
-  out += "# PX4 applies corrected = S (raw - OFF), raw in gauss, with\n";
+  out += std::string("# Frame: the ") + f.name + " driver's published axes (" + f.px4_range +
+         (driver == Driver::hmc5883l
+              ? (options.external ? ", external: (-y, x, z)" : ", internal: (y, -x, z)")
+              : ", (x, -y, -z)") +
+         " of the datasheet's).\n";
+  out += "# PX4 applies corrected = R (S (raw - OFF)), raw in gauss, with\n";
   out += "# S = [[XSCALE, XODIAG, YODIAG], [XODIAG, YSCALE, ZODIAG], [YODIAG, ZODIAG, ZSCALE]]\n";
   out +=
-      "# (sensor_calibration::Magnetometer::Correct). Here OFF = b and S = K_sym * field_radius,\n";
-  out += "# the symmetric soft-iron matrix scaled so the field keeps its magnitude.\n";
-  out += counts_warning(cal.units, "# ", "gauss");
+      "# and R = CAL_MAG0_ROT " +
+      std::string(options.external ? "" : "(internal: SENS_BOARD_ROT; PX4 sets CAL_MAG0_ROT -1) ") +
+      "(calibration::Magnetometer::Correct). OFF in gauss; |field| ~ " +
+      number_text(p.field_radius) + " G.\n";
+  out += form_note(cal, p, "# ");
   out += param_line_px4("CAL_MAG0_XOFF", off[0]);
   out += param_line_px4("CAL_MAG0_YOFF", off[1]);
   out += param_line_px4("CAL_MAG0_ZOFF", off[2]);
@@ -277,10 +460,23 @@ std::string render_px4(const StoredCalibration& cal, const json& result) {
   out += param_line_px4("CAL_MAG0_XODIAG", s(0, 1));
   out += param_line_px4("CAL_MAG0_YODIAG", s(0, 2));
   out += param_line_px4("CAL_MAG0_ZODIAG", s(1, 2));
+  if (options.external) out += "param set CAL_MAG0_ROT " + std::to_string(options.orient) + "\n";
   return out;
 }
 
 }  // namespace
+
+const char* to_string(Driver driver) {
+  return facts(driver).name;
+}
+
+std::optional<Driver> parse_driver(const std::string& text) {
+  for (const DriverFacts& row : driver_table())
+    if (text == row.name) return row.driver;
+  if (text == "hmc5883") return Driver::hmc5883l;
+  if (text == "qmc5883") return Driver::qmc5883l;
+  return std::nullopt;
+}
 
 Eigen::Matrix3d symmetric_soft_iron(const Eigen::Matrix3d& K) {
   // K^T K = A describes the ellipsoid (m - b)^T A (m - b) = 1 whatever the form of K; its
@@ -317,7 +513,8 @@ std::optional<ExportFormat> parse_export_format(const std::string& text) {
   return std::nullopt;
 }
 
-std::string render_export(const nlohmann::json& result_json, ExportFormat format) {
+std::string render_export(const nlohmann::json& result_json, ExportFormat format,
+                          const ExportOptions& options) {
   const StoredCalibration cal = read_calibration(result_json);
   switch (format) {
     case ExportFormat::json:
@@ -325,9 +522,9 @@ std::string render_export(const nlohmann::json& result_json, ExportFormat format
     case ExportFormat::c:
       return render_c(cal, result_json);
     case ExportFormat::ardupilot:
-      return render_ardupilot(cal, result_json);
+      return render_ardupilot(cal, result_json, options);
     case ExportFormat::px4:
-      return render_px4(cal, result_json);
+      return render_px4(cal, result_json, options);
   }
   return result_json.dump(2) + "\n";
 }

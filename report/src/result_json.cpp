@@ -1,5 +1,4 @@
 // The result JSON shared by `magcal fit` and the daemon's /result (shape: README.md).
-#include <cctype>
 #include <cmath>
 #include <string>
 
@@ -47,39 +46,7 @@ json sphere_json(const fit::SphereFit& sphere, const std::string& name) {
           {"radius_std", checked(sphere.radius_std, name + ".radius_std")}};
 }
 
-std::string lowercase(const std::string& text) {
-  std::string out = text;
-  for (char& c : out) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return out;
-}
-
 }  // namespace
-
-const char* to_string(Units units) {
-  switch (units) {
-    case Units::counts:
-      return "counts";
-    case Units::microtesla:
-      return "uT";
-    case Units::gauss:
-      return "gauss";
-    case Units::milligauss:
-      return "mG";
-    case Units::unknown:
-      return "unknown";
-  }
-  return "unknown";
-}
-
-std::optional<Units> parse_units(const std::string& text) {
-  const std::string t = lowercase(text);
-  if (t == "counts" || t == "count" || t == "lsb") return Units::counts;
-  if (t == "ut" || t == "\xc2\xb5t" || t == "microtesla") return Units::microtesla;
-  if (t == "gauss" || t == "g" || t == "ga") return Units::gauss;
-  if (t == "mg" || t == "milligauss" || t == "mga") return Units::milligauss;
-  if (t == "unknown") return Units::unknown;
-  return std::nullopt;
-}
 
 json result_to_json(const fit::FitResult& result, const ResultContext& context) {
   json calibration = {
@@ -114,7 +81,7 @@ json result_to_json(const fit::FitResult& result, const ResultContext& context) 
     issues.push_back({{"code", issue.code}, {"message", issue.message}});
   }
 
-  return {
+  json out = {
       {"magcal_version", MAGCAL_VERSION},
       {"model_equation", "C = K (m - b)"},
       {"units", to_string(context.units)},
@@ -134,6 +101,8 @@ json result_to_json(const fit::FitResult& result, const ResultContext& context) 
         {"condition_number", checked(result.condition_number, "quality.condition_number")},
         {"relative_stddev", checked(result.relative_stddev, "quality.relative_stddev")}}},
   };
+  if (context.chip) out["chip"] = *context.chip;  // the exports' default driver
+  return out;
 }
 
 json refusal_to_json(const fit::FitRefusal& refusal) {

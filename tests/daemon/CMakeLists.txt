@@ -23,3 +23,9 @@ endif()
 add_test(NAME daemon_install_layout
   COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY_DIR} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/install-root
           -P ${CMAKE_CURRENT_SOURCE_DIR}/check_install.cmake)
+
+# Units from the frames and the autopilot exports' query parameters, end to end.
+add_executable(daemon_units_e2e_test units_e2e_test.cpp)
+target_link_libraries(daemon_units_e2e_test PRIVATE magcal_test_support magcal_sim magcal_protocol
+  GTest::gtest_main magcal_warnings util)
+gtest_discover_tests(daemon_units_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)

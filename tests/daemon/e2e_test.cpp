@@ -129,10 +129,13 @@ TEST(Daemon, CollectStopFitResultAndTheErrorPaths) {
   const auto fitted = daemon->post("/fit", R"({"model": "full", "form": "upper"})");
   ASSERT_EQ(fitted.status, 200) << fitted.body;
   const json result = fitted.json();
-  // The thesis's hard iron b_m = (-63.16, -209.61, -38.62) counts, recovered from 800 noisy frames.
-  EXPECT_NEAR(result["calibration"]["b"][0].get<double>(), -63.16, 2.0);
-  EXPECT_NEAR(result["calibration"]["b"][1].get<double>(), -209.61, 2.0);
-  EXPECT_NEAR(result["calibration"]["b"][2].get<double>(), -38.62, 2.0);
+  // The thesis's hard iron b_m = (-63.16, -209.61, -38.62) counts, recovered from 800 noisy
+  // frames, in uT (the frames' gain code 1: 1090 LSB/G, 1 G = 100 uT).
+  constexpr double kUtPerCount = 100.0 / 1090;
+  EXPECT_EQ(result["units"], "uT");
+  EXPECT_NEAR(result["calibration"]["b"][0].get<double>(), -63.16 * kUtPerCount, 0.2);
+  EXPECT_NEAR(result["calibration"]["b"][1].get<double>(), -209.61 * kUtPerCount, 0.2);
+  EXPECT_NEAR(result["calibration"]["b"][2].get<double>(), -38.62 * kUtPerCount, 0.2);
   EXPECT_EQ(daemon->get("/result").json(), result);
   EXPECT_EQ(daemon->get("/sessions/" + id + "/result").json(), result);
   const auto c_export = daemon->get("/result?format=c");
@@ -151,7 +154,7 @@ TEST(Daemon, CollectStopFitResultAndTheErrorPaths) {
   EXPECT_EQ(daemon->get("/sessions/nope").status, 404);
   EXPECT_EQ(daemon->get("/sessions/nope/result").status, 404);
   const auto samples = daemon->get("/samples");
-  EXPECT_EQ(samples.body.rfind("x,y,z\n", 0), 0u);
+  EXPECT_EQ(samples.body.rfind("x_uT,y_uT,z_uT\n", 0), 0u);
   EXPECT_EQ(std::count(samples.body.begin(), samples.body.end(), '\n'), 801);
   const auto metrics = daemon->get("/metrics").body;
   EXPECT_NE(metrics.find("magcal_frames_ok_total 800\n"), std::string::npos) << metrics;

@@ -188,7 +188,7 @@ TEST_P(CorruptState, StartsSetsTheFileAsideAndReportsIt) {
   const std::string set_aside = damage.damage(state.path(), ids);
 
   DaemonConfig config;
-  config.args = {"--device", pty.slave_path(), "--format", "binary"};
+  config.args = {"--device", pty.slave_path(), "--format", "binary", "--units", "counts"};
   config.state_dir = state.path();
   DaemonProcess daemon(config);
   daemon.start();

@@ -197,7 +197,8 @@ inline std::unique_ptr<DaemonProcess> daemon_on(const std::string& device,
                                                 const fs::path& state_dir = {},
                                                 const std::vector<std::string>& env = {}) {
   DaemonConfig config;
-  config.args = {"--device", device, "--format", "binary"};
+  // Counts, so what is served compares exactly with the frames sent (no gain conversion).
+  config.args = {"--device", device, "--format", "binary", "--units", "counts"};
   config.args.insert(config.args.end(), extra.begin(), extra.end());
   config.state_dir = state_dir;
   config.env = env;
@@ -216,7 +217,8 @@ inline std::vector<Reading> parse_samples_csv(const std::string& text) {
   bool header = true;
   while (std::getline(in, line)) {
     if (header) {
-      EXPECT_EQ(line, "x,y,z");
+      // samples.csv on disk, or /samples naming its unit.
+      EXPECT_TRUE(line == "x,y,z" || line == "x_counts,y_counts,z_counts") << line;
       header = false;
       continue;
     }

@@ -40,7 +40,7 @@ TEST(Kill9, TwentyRandomKillsLoseAtMostTheLastSecondAndNeverBlockStartUp) {
   TempDir state("magcal-kill9");
   PtyPair pty;
   DaemonConfig config;
-  config.args = {"--device", pty.slave_path(), "--format", "binary"};
+  config.args = {"--device", pty.slave_path(), "--format", "binary", "--units", "counts"};
   config.state_dir = state.path();
   DaemonProcess daemon(config);
   Bridge bridge(41);

@@ -68,8 +68,9 @@ TEST(FormatNames, RoundTrip) {
   EXPECT_FALSE(parse_format("nmea"));
   for (Chip c : {Chip::hmc5883l, Chip::qmc5883l}) EXPECT_EQ(parse_chip(to_string(c)), c);
   EXPECT_FALSE(parse_chip("lsm303"));
-  for (Units u : {Units::counts, Units::microtesla}) EXPECT_EQ(parse_units(to_string(u)), u);
-  EXPECT_FALSE(parse_units("gauss"));
+  for (Units u : {Units::counts, Units::microtesla, Units::gauss, Units::milligauss})
+    EXPECT_EQ(parse_units(to_string(u)), u);
+  EXPECT_FALSE(parse_units("tesla"));
 }
 
 }  // namespace

@@ -215,6 +215,37 @@ TEST(BinaryDecoder, MicroteslaUsesTheFramesGain) {
   EXPECT_DOUBLE_EQ(extremes.samples.at(0).x, 2047 * 100.0 / 230);  // gain 7: 230 LSB/gauss
 }
 
+TEST(BinaryDecoder, AGainChangeMidStreamConvertsEachFrameByItsOwnGain) {
+  // One field, 0.5 G along x, -0.25 G along z, read at four gains of two chips: the counts
+  // differ frame to frame, the field handed on does not, in every physical unit.
+  const Bytes stream = concat({encoded(1, MAGCAL_CHIP_HMC5883L, 1, 545, 0, -273),     // 1090
+                               encoded(2, MAGCAL_CHIP_HMC5883L, 5, 195, 0, -98),      // 390
+                               encoded(3, MAGCAL_CHIP_QMC5883L, 0, 6000, 0, -3000),   // 12000
+                               encoded(4, MAGCAL_CHIP_QMC5883L, 1, 1500, 0, -750)});  // 3000
+  struct Want {
+    Units units;
+    double x;  // 0.5 G in that unit
+  };
+  for (const Want want :
+       {Want{Units::microtesla, 50}, Want{Units::gauss, 0.5}, Want{Units::milligauss, 500}}) {
+    SCOPED_TRACE(to_string(want.units));
+    const Decoded d = decode(binary_options(want.units), stream);
+    ASSERT_EQ(d.samples.size(), 4u);
+    for (const Sample& s : d.samples) {
+      // Rounding to whole counts: at 390 LSB/G one count is 0.26 % of 0.5 G.
+      EXPECT_NEAR(s.x, want.x, want.x * 0.003);
+      EXPECT_NEAR(s.z, -want.x / 2, want.x * 0.003);
+    }
+    EXPECT_EQ(d.samples[0].chip, Chip::hmc5883l);
+    EXPECT_EQ(d.samples[3].chip, Chip::qmc5883l);
+  }
+  // counts: as sent.
+  const Decoded raw = decode(binary_options(Units::counts), stream);
+  ASSERT_EQ(raw.samples.size(), 4u);
+  EXPECT_EQ(raw.samples[1].x, 195);
+  EXPECT_EQ(output_units(binary_options(Units::gauss), Format::binary), Units::gauss);
+}
+
 TEST(BinaryDecoder, GainTablesFollowTheDatasheets) {
   const double hmc[8] = {1370, 1090, 820, 660, 440, 390, 330, 230};
   for (std::uint8_t code = 0; code < 8; ++code) {

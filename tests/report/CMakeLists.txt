@@ -16,3 +16,10 @@ target_compile_definitions(fit_command_test PRIVATE
   MAGCAL_C_COMPILER="${CMAKE_C_COMPILER}")  # compiles the C export in a test
 add_dependencies(fit_command_test magcal)
 gtest_discover_tests(fit_command_test)
+
+# The autopilot exports applied the way ArduPilot's and PX4's sources apply them, to raw
+# simulator frames decoded by the real decoder.
+add_executable(autopilot_pipeline_test autopilot_pipeline_test.cpp)
+target_link_libraries(autopilot_pipeline_test
+  PRIVATE magcal_report magcal_sim magcal_protocol GTest::gtest_main magcal_warnings)
+gtest_discover_tests(autopilot_pipeline_test)

@@ -105,6 +105,18 @@ Eigen::Matrix3d px4_matrix(std::map<std::string, double>& p) {
                         p.at("CAL_MAG0_XODIAG"), p.at("CAL_MAG0_YODIAG"), p.at("CAL_MAG0_ZODIAG"));
 }
 
+// The default frames (internal HMC5883L): ArduPilot's AP_Compass_HMC5843 gives (-x, y, -z) of
+// the datasheet axes, PX4's HMC5883 internal (y, -x, z). autopilot_pipeline_test.cpp covers
+// every driver, external and orientation; these check the numbers of one frame exactly.
+Eigen::Matrix3d ardupilot_axes() {
+  return Eigen::Vector3d(-1, 1, -1).asDiagonal();
+}
+Eigen::Matrix3d px4_axes() {
+  Eigen::Matrix3d d;
+  d << 0, 1, 0, -1, 0, 0, 0, 0, 1;
+  return d;
+}
+
 void expect_near_relative(const Eigen::Vector3d& actual, const Eigen::Vector3d& expected,
                           double scale, const std::string& what) {
   EXPECT_LE((actual - expected).norm(), kPrintedRelativeTolerance * 10 * scale)
@@ -112,24 +124,30 @@ void expect_near_relative(const Eigen::Vector3d& actual, const Eigen::Vector3d& 
 }
 
 TEST(ArdupilotExport, OffsetsAreMinusBInMilligaussAndTheMatrixIsKTimesTheRadius) {
-  const Eigen::Matrix3d K = symmetric_test_K();
+  // Scaled so K (m - b) = 1 on a 48 uT sphere: DIA near 1, inside ArduPilot's 0.2..5.
+  const Eigen::Matrix3d K = symmetric_test_K() * 5;
   const Eigen::Vector3d b(-6.316, -20.961, -3.862);  // uT
   const double radius_ut = 48.0;
   auto p = parse_params(
       render_export(result_json_for(K, b, radius_ut, Units::microtesla), ExportFormat::ardupilot));
-  ASSERT_EQ(p.size(), 9u);
-  EXPECT_NEAR(p.at("COMPASS_OFS_X"), 63.16, 1e-6);  // -b, 1 uT = 10 mG
+  ASSERT_EQ(p.size(), 11u);  // OFS, DIA, ODI, SCALE, EXTERNAL
+  EXPECT_EQ(p.at("COMPASS_SCALE"), 1);
+  EXPECT_EQ(p.at("COMPASS_EXTERNAL"), 0);
+  // -T b with T = (-x, y, -z), 1 uT = 10 mG.
+  EXPECT_NEAR(p.at("COMPASS_OFS_X"), -63.16, 1e-6);
   EXPECT_NEAR(p.at("COMPASS_OFS_Y"), 209.61, 1e-6);
-  EXPECT_NEAR(p.at("COMPASS_OFS_Z"), 38.62, 1e-6);
+  EXPECT_NEAR(p.at("COMPASS_OFS_Z"), -38.62, 1e-6);
+  const Eigen::Matrix3d T = ardupilot_axes();
   const Eigen::Matrix3d M = ardupilot_matrix(p);
-  EXPECT_LE((M - K * radius_ut).norm(), kPrintedRelativeTolerance * 10 * M.norm());
+  EXPECT_LE((M - T * K * T.transpose() * radius_ut).norm(),
+            kPrintedRelativeTolerance * 10 * M.norm());
 
-  // ArduPilot's formula on points of the ellipsoid reproduces K (m - b) * R, in mG.
+  // ArduPilot's formula on points of the ellipsoid, in its frame, is K (m - b) * R in mG.
   const Eigen::Vector3d ofs(p.at("COMPASS_OFS_X"), p.at("COMPASS_OFS_Y"), p.at("COMPASS_OFS_Z"));
   for (const Eigen::Vector3d& u : directions(50)) {
     const Eigen::Vector3d m_ut = b + K.inverse() * u;
-    const Eigen::Vector3d field_mg = M * (m_ut * 10.0 + ofs);
-    expect_near_relative(field_mg, K * (m_ut - b) * radius_ut * 10.0, 480, "field");
+    const Eigen::Vector3d field_mg = M * (T * m_ut * 10.0 + ofs);
+    expect_near_relative(field_mg, T * K * (m_ut - b) * radius_ut * 10.0, 480, "field");
     EXPECT_NEAR(field_mg.norm(), radius_ut * 10.0, 1e-4);
   }
 }
@@ -142,38 +160,68 @@ TEST(ArdupilotExport, UpperFormBecomesTheSymmetricMatrixOfTheSameEllipsoid) {
       render_export(result_json_for(K, b, radius_mg, Units::milligauss, fit::Form::upper),
                     ExportFormat::ardupilot));
   const Eigen::Matrix3d M = ardupilot_matrix(p);  // symmetric by construction of the format
-  // Same ellipsoid: M^T M = R^2 K^T K.
-  const Eigen::Matrix3d expected_a = K.transpose() * K * radius_mg * radius_mg;
+  const Eigen::Matrix3d T = ardupilot_axes();
+  // Same ellipsoid, in ArduPilot's frame: M^T M = R^2 T K^T K T^T.
+  const Eigen::Matrix3d expected_a = T * K.transpose() * K * T.transpose() * radius_mg * radius_mg;
   EXPECT_LE((M.transpose() * M - expected_a).norm(), 1e-6 * expected_a.norm());
   // No rotation: M is positive definite (its own principal root).
   EXPECT_EQ(M.llt().info(), Eigen::Success);
-  EXPECT_NEAR(p.at("COMPASS_OFS_X"), 63.16, 1e-6);  // mG in, mG out
+  EXPECT_NEAR(p.at("COMPASS_OFS_X"), -63.16, 1e-6);  // mG in, mG out; -(-x) of -b
   const Eigen::Vector3d ofs(p.at("COMPASS_OFS_X"), p.at("COMPASS_OFS_Y"), p.at("COMPASS_OFS_Z"));
   for (const Eigen::Vector3d& u : directions(50)) {
     const Eigen::Vector3d m = b + K.inverse() * u;
-    EXPECT_NEAR((M * (m + ofs)).norm(), radius_mg, 1e-4 * radius_mg);
+    EXPECT_NEAR((M * (T * m + ofs)).norm(), radius_mg, 1e-4 * radius_mg);
   }
 }
 
-TEST(ArdupilotExport, RawCountsAreSaidToBeCountsAndLeftUnconverted) {
+TEST(ArdupilotExport, RawCountsAreRefusedNotExportedWithAWarning) {
   const Eigen::Vector3d b(-63.16, -209.61, -38.62);
-  const std::string text =
-      render_export(result_json_for(upper_test_K(), b, 230.0, Units::counts, fit::Form::upper),
+  const json result = result_json_for(upper_test_K(), b, 230.0, Units::counts, fit::Form::upper);
+  for (const ExportFormat format : {ExportFormat::ardupilot, ExportFormat::px4}) {
+    try {
+      render_export(result, format);
+      ADD_FAILURE() << "exported counts as " << to_string(format);
+    } catch (const ExportRefused& refused) {
+      EXPECT_EQ(refused.code(), "UNITS_NOT_PHYSICAL");
+      EXPECT_NE(std::string(refused.what()).find("counts"), std::string::npos) << refused.what();
+    }
+  }
+}
+
+TEST(ArdupilotExport, BreakingArduPilotsLimitsIsRefusedWithTheReason) {
+  const Eigen::Vector3d b(-6.316, -20.961, -3.862);  // uT
+  auto refusal = [&](const Eigen::Matrix3d& K, const Eigen::Vector3d& bias, double radius_ut) {
+    try {
+      render_export(result_json_for(K, bias, radius_ut, Units::microtesla),
                     ExportFormat::ardupilot);
-  EXPECT_NE(text.find("WARNING: the input was in raw counts"), std::string::npos) << text;
-  EXPECT_NE(text.find("NOT milligauss"), std::string::npos) << text;
-  auto p = parse_params(text);
-  EXPECT_NEAR(p.at("COMPASS_OFS_Y"), 209.61, 1e-6);
+    } catch (const ExportRefused& refused) {
+      EXPECT_EQ(refused.code(), "ARDUPILOT_LIMITS");
+      return std::string(refused.what());
+    }
+    return std::string("exported");
+  };
+  // DIA 10: outside 0.2..5.
+  EXPECT_NE(refusal(Eigen::Vector3d(10, 1, 1).asDiagonal() * (1.0 / 48), b, 48).find("DIA_X"),
+            std::string::npos);
+  // ODI 1.2: not within |ODI| < 1.
+  Eigen::Matrix3d odd = Eigen::Matrix3d::Identity() * 2;
+  odd(0, 1) = odd(1, 0) = 1.2;
+  EXPECT_NE(refusal(odd / 48, b, 48).find("ODI_X"), std::string::npos);
+  // 200 uT = 2000 mG of hard iron: beyond COMPASS_OFFS_MAX's 1800.
+  EXPECT_NE(refusal(symmetric_test_K() * 5, Eigen::Vector3d(0, 200, 0), 48).find("OFS_Y"),
+            std::string::npos);
+  // A 10 uT field is 100 mG: below ArduPilot's 150.
+  EXPECT_NE(refusal(symmetric_test_K() * 24, b, 10).find("field radius"), std::string::npos);
 }
 
 TEST(ArdupilotExport, FieldScaledKIsNormalisedByTheTargetField) {
   // K fitted to |C| = 50 (--field 50): the matrix still keeps the measured radius.
-  const Eigen::Matrix3d K = symmetric_test_K() * 50.0;
+  const Eigen::Matrix3d K = symmetric_test_K() * 5 * 50.0;
   const Eigen::Vector3d b(1, 2, 3);
   auto p = parse_params(
       render_export(result_json_for(K, b, 48.0, Units::microtesla, fit::Form::symmetric, 50.0),
                     ExportFormat::ardupilot));
-  EXPECT_NEAR(p.at("COMPASS_DIA_X"), symmetric_test_K()(0, 0) * 48.0, 1e-7);
+  EXPECT_NEAR(p.at("COMPASS_DIA_X"), symmetric_test_K()(0, 0) * 5 * 48.0, 1e-7);
 }
 
 TEST(Px4Export, OffsetsArePlusBInGaussAndScaleTimesRawMinusOffsetIsTheField) {
@@ -183,30 +231,42 @@ TEST(Px4Export, OffsetsArePlusBInGaussAndScaleTimesRawMinusOffsetIsTheField) {
   const std::string text =
       render_export(result_json_for(K, b, radius_ut, Units::microtesla), ExportFormat::px4);
   auto p = parse_params(text);
-  ASSERT_EQ(p.size(), 9u);
-  EXPECT_NEAR(p.at("CAL_MAG0_XOFF"), -0.06316, 1e-9);  // +b, 1 uT = 0.01 gauss
-  EXPECT_NEAR(p.at("CAL_MAG0_YOFF"), -0.20961, 1e-9);
+  ASSERT_EQ(p.size(), 9u);  // internal: no CAL_MAG0_ROT (PX4 forces -1)
+  // +D b with D = (y, -x, z), 1 uT = 0.01 gauss.
+  EXPECT_NEAR(p.at("CAL_MAG0_XOFF"), -0.20961, 1e-9);
+  EXPECT_NEAR(p.at("CAL_MAG0_YOFF"), 0.06316, 1e-9);
   EXPECT_NEAR(p.at("CAL_MAG0_ZOFF"), -0.03862, 1e-9);
+  const Eigen::Matrix3d D = px4_axes();
   const Eigen::Matrix3d S = px4_matrix(p);
-  EXPECT_LE((S - K * radius_ut).norm(), kPrintedRelativeTolerance * 10 * S.norm());
+  EXPECT_LE((S - D * K * D.transpose() * radius_ut).norm(),
+            kPrintedRelativeTolerance * 10 * S.norm());
   const Eigen::Vector3d off(p.at("CAL_MAG0_XOFF"), p.at("CAL_MAG0_YOFF"), p.at("CAL_MAG0_ZOFF"));
   for (const Eigen::Vector3d& u : directions(50)) {
     const Eigen::Vector3d m_ut = b + K.inverse() * u;
-    const Eigen::Vector3d field_gauss = S * (m_ut * 0.01 - off);
-    expect_near_relative(field_gauss, K * (m_ut - b) * radius_ut * 0.01, 0.48, "field");
+    const Eigen::Vector3d field_gauss = S * (D * m_ut * 0.01 - off);
+    expect_near_relative(field_gauss, D * K * (m_ut - b) * radius_ut * 0.01, 0.48, "field");
   }
 }
 
-TEST(Px4Export, GaussInputIsNotRescaledAndCountsAreFlagged) {
+TEST(Px4Export, GaussInputIsNotRescaled) {
   const Eigen::Vector3d b(0.148, 0.390, -0.059);
   auto p = parse_params(render_export(
       result_json_for(symmetric_test_K() * 1000, b, 0.31, Units::gauss), ExportFormat::px4));
-  EXPECT_NEAR(p.at("CAL_MAG0_YOFF"), 0.390, 1e-9);
-  const std::string counts = render_export(
-      result_json_for(upper_test_K(), Eigen::Vector3d(-63, -209, -38), 230.0, Units::counts),
-      ExportFormat::px4);
-  EXPECT_NE(counts.find("NOT gauss"), std::string::npos) << counts;
-  EXPECT_NEAR(parse_params(counts).at("CAL_MAG0_XOFF"), -63, 1e-9);
+  EXPECT_NEAR(p.at("CAL_MAG0_XOFF"), 0.390, 1e-9);   // D b: y first
+  EXPECT_NEAR(p.at("CAL_MAG0_YOFF"), -0.148, 1e-9);  // then -x
+}
+
+TEST(CExport, NeverPrintsANumberThatIsNotACFloat) {
+  // A target field of 1e-100 makes K ~ 1e97: no float holds it, so no file is written.
+  json result = result_json_for(symmetric_test_K() * 1e100, Eigen::Vector3d(1, 2, 3), 48.0,
+                                Units::microtesla, fit::Form::symmetric, 1e-100);
+  try {
+    render_export(result, ExportFormat::c);
+    ADD_FAILURE() << "printed a literal beyond FLT_MAX";
+  } catch (const ExportRefused& refused) {
+    EXPECT_EQ(refused.code(), "NOT_A_FLOAT");
+    EXPECT_NE(std::string(refused.what()).find("K[0][0]"), std::string::npos) << refused.what();
+  }
 }
 
 TEST(CExport, HoldsKAndBAsFloatInitialisersAndSaysHowToApplyThem) {
@@ -221,7 +281,8 @@ TEST(CExport, HoldsKAndBAsFloatInitialisersAndSaysHowToApplyThem) {
                       "    {0.0f, 0.00404f, -0.000113f},\n    {0.0f, 0.0f, 0.00477f},\n};"),
             std::string::npos)
       << text;
-  EXPECT_NE(text.find("raw counts"), std::string::npos) << text;
+  EXPECT_NE(text.find("Units: mag_b and m in raw counts"), std::string::npos) << text;
+  EXPECT_NE(text.find("Form upper"), std::string::npos) << text;
 }
 
 TEST(JsonExport, IsTheResultPrettyPrinted) {

@@ -192,10 +192,17 @@ TEST_F(FitCommand, EveryExportFormatIsPrinted) {
   ASSERT_EQ(ap.exit_status, 0) << ap.err;
   EXPECT_NE(ap.out.find("COMPASS_OFS_X,"), std::string::npos) << ap.out;
   EXPECT_EQ(ap.out.find("WARNING"), std::string::npos) << ap.out;  // units are known
-  const RunResult px4 = run({"--format", "px4", kBazhin});
+  const RunResult px4 = run({"--format", "px4", "--units", "gauss", "--columns", "4,5,6",
+                             "--driver", "qmc5883l", "--external", "--orient", "2", kCkExplorer});
   ASSERT_EQ(px4.exit_status, 0) << px4.err;
   EXPECT_NE(px4.out.find("param set CAL_MAG0_XODIAG "), std::string::npos) << px4.out;
-  EXPECT_NE(px4.out.find("WARNING"), std::string::npos) << px4.out;  // units unknown
+  EXPECT_NE(px4.out.find("param set CAL_MAG0_ROT 2\n"), std::string::npos) << px4.out;
+  // Units unknown: an autopilot file would be wrong by an unknown factor, so none is printed.
+  const RunResult refused = run({"--format", "px4", kBazhin});
+  EXPECT_EQ(refused.exit_status, 1) << refused.err;
+  EXPECT_TRUE(refused.out.empty()) << refused.out;
+  EXPECT_NE(refused.err.find("UNITS_NOT_PHYSICAL"), std::string::npos) << refused.err;
+  EXPECT_EQ(run({"--format", "px4", "--orient", "38", kBazhin}).exit_status, 2);
 }
 
 // The C export compiles as C and, applied as its comment says, calibrates a sample as the
@@ -340,8 +347,9 @@ TEST_F(FitCommand, UsageErrorsNameTheProblem) {
 TEST_F(FitCommand, HelpDescribesEveryOption) {
   const RunResult r = run({"--help"});
   EXPECT_EQ(r.exit_status, 0);
-  for (const char* option : {"--model", "--form", "--field", "--columns", "--skip-bad", "--format",
-                             "--units", "--seed", "--no-outlier-rejection", "FILE|-"}) {
+  for (const char* option :
+       {"--model", "--form", "--field", "--columns", "--skip-bad", "--format", "--units",
+        "--driver", "--external", "--orient", "--seed", "--no-outlier-rejection", "FILE|-"}) {
     EXPECT_NE(r.out.find(option), std::string::npos) << option;
   }
 }

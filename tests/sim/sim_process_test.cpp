@@ -329,7 +329,7 @@ TEST_F(SimProcess, CommandLineErrorsAreExitStatusTwoWithAMessage) {
       {{kSim, "--bogus"}, "--bogus"},
       {{kMagcal, "decode"}, "no input"},
       {{kMagcal, "decode", "--format", "nmea", "x"}, "--format"},
-      {{kMagcal, "decode", "--units", "gauss", "x"}, "--units"},
+      {{kMagcal, "decode", "--units", "tesla", "x"}, "--units"},
       {{kMagcal, "decode", "/nonexistent/capture.bin"}, "cannot open"},
   };
   for (const auto& [argv, mention] : cases) {

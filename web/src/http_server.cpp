@@ -498,6 +498,9 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
                                  const nlohmann::json& body) {
   std::optional<std::string> format;
   if (req.has_param("format")) format = req.get_param_value("format");
+  Service::ExportParams export_params;
+  for (const char* name : {"driver", "external", "orient"})
+    if (req.has_param(name)) export_params[name] = req.get_param_value(name);
   switch (id) {
     case RouteId::start:
       apply(service.start_session(body), res);
@@ -509,7 +512,7 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
       apply(service.fit(body), res);
       return;
     case RouteId::result:
-      apply(service.result(format), res);
+      apply(service.result_with({}, format, export_params), res);
       return;
     case RouteId::status:
       set_json(res, 200, service.status());
@@ -524,7 +527,7 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
       apply(service.session(route.argument), res);
       return;
     case RouteId::session_result:
-      apply(service.session_result(route.argument, format), res);
+      apply(service.result_with(route.argument, format, export_params), res);
       return;
     case RouteId::health:
       set_json(res, 200, {{"ok", true}});

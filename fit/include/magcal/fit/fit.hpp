@@ -13,6 +13,8 @@
 
 #include <Eigen/Core>
 
+#include "magcal/units.hpp"
+
 namespace magcal::fit {
 
 enum class Model {
@@ -39,7 +41,8 @@ struct FitOptions {
   // Seed for anything random inside the fit (bootstrap, if used). Same seed -> same result.
   std::uint64_t seed = 1;
   // Units of the input, when known, so the field magnitude can be sanity-checked.
-  enum class Units { unknown, counts, microtesla, gauss, milligauss } units = Units::unknown;
+  using Units = magcal::Unit;
+  Units units = Units::unknown;
 };
 
 // Least-squares sphere fit (used for verification of calibrated samples and for raw samples).

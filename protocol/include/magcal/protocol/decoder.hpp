@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include "magcal/units.hpp"
+
 namespace magcal::protocol {
 
 enum class Format {
@@ -22,17 +24,21 @@ enum class Format {
 
 enum class Chip { hmc5883l, qmc5883l };
 
-enum class Units {
-  counts,      // raw register counts as sent (motioncal: its integers, 0.1 uT each)
-  microtesla,  // binary: converted with the frame's gain (LSB/gauss from the datasheet,
-               // 1 gauss = 100 uT); motioncal: field / 10; ascii: passed through unchanged
-               // (a text line carries no gain)
-};
+// What the decoders hand on (the one vocabulary, magcal/units.hpp):
+// - counts: raw register counts as sent (motioncal: its integers, 0.1 uT each);
+// - uT, gauss, mG: binary frames converted by their own chip and gain code (LSB/gauss from
+//   the datasheet, below), so a gain change mid-stream stays correct; motioncal converted from
+//   its 0.1 uT; ascii converted from DecoderOptions::text_units when that is physical, else
+//   passed through unchanged (a text line carries no gain) -- output_units() says which.
+using Units = magcal::Unit;
+using magcal::parse_unit;
+using magcal::to_string;
 
 // One magnetometer reading in device axes.
 struct Sample {
   double x = 0, y = 0, z = 0;
   std::optional<std::uint32_t> sequence;  // frame sequence number (binary only)
+  std::optional<Chip> chip;               // the frame's chip id (binary only)
 };
 
 // What the decoder has seen and thrown away. Counters only grow.
@@ -59,8 +65,13 @@ inline constexpr std::size_t kMaxLineBytes = 256;
 struct DecoderOptions {
   Format format = Format::automatic;
   Chip chip = Chip::hmc5883l;
-  Units units = Units::counts;
+  Units units = Units::counts;       // wanted unit of the samples handed on
+  Units text_units = Units::counts;  // what an ascii line's numbers are in (declared by the user)
 };
+
+// The unit of the samples a decoder made with `options` hands on, once `detected` is the format
+// it decodes (for `automatic`, before detection: options.units).
+Units output_units(const DecoderOptions& options, Format detected);
 
 class Decoder {
  public:
@@ -76,10 +87,11 @@ std::unique_ptr<Decoder> make_decoder(const DecoderOptions& options);
 
 const char* to_string(Format format);  // "binary", "ascii", "motioncal", "auto"
 const char* to_string(Chip chip);      // "hmc5883l", "qmc5883l"
-const char* to_string(Units units);    // "counts", "ut"
 std::optional<Format> parse_format(const std::string& text);  // also accepts "automatic"
 std::optional<Chip> parse_chip(const std::string& text);
-std::optional<Units> parse_units(const std::string& text);  // "counts", "ut" / "microtesla"
+inline std::optional<Units> parse_units(const std::string& text) {
+  return parse_unit(text);
+}
 
 // Sensitivity of a gain setting in LSB per gauss, from the datasheets:
 //   HMC5883L CRB GN = 0..7 -> 1370, 1090, 820, 660, 440, 390, 330, 230 (default GN = 1)

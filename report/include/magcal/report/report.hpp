@@ -9,6 +9,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -22,14 +23,17 @@ using Units = fit::FitOptions::Units;
 
 // Extra context that the fit itself does not know.
 struct ResultContext {
-  std::size_t skipped_lines = 0;  // input lines skipped by --skip-bad
-  Units units = Units::unknown;   // unit of the input samples, written as "units" in the JSON
+  std::size_t skipped_lines = 0;    // input lines skipped by --skip-bad
+  Units units = Units::unknown;     // unit of the input samples, written as "units" in the JSON
+  std::optional<std::string> chip;  // the chip in the frames ("hmc5883l"...), written as "chip"
 };
 
-// "counts", "uT", "gauss", "mG" or "unknown": the spelling used in the result JSON.
-const char* to_string(Units units);
-// Accepts counts|ut|gauss|mg|unknown (any case, also "µT"/"milligauss"/"microtesla").
-std::optional<Units> parse_units(const std::string& text);
+// The one units vocabulary (magcal/units.hpp): to_string gives "counts", "uT", "gauss", "mG" or
+// "unknown", the spelling used in the result JSON; parse_units accepts every alias, any case.
+using magcal::to_string;
+inline std::optional<Units> parse_units(const std::string& text) {
+  return magcal::parse_unit(text);
+}
 
 // The result JSON documented in README.md ("calibration", "verification", "uncalibrated",
 // "noise", "coverage", "samples", "quality"). Contains no NaN/Inf.
@@ -50,14 +54,48 @@ std::optional<ExportFormat> parse_export_format(const std::string& text);
 
 const char* to_string(ExportFormat format);
 
+// The autopilot driver whose frame an export is written for (its axis change and gain).
+enum class Driver { hmc5883l, qmc5883l };
+const char* to_string(Driver driver);
+std::optional<Driver> parse_driver(const std::string& text);
+
+// Where and how the sensor sits, as the autopilot is told (README.md, "Exports").
+struct ExportOptions {
+  std::optional<Driver> driver;  // default: the result's "chip", else hmc5883l
+  bool external = false;         // COMPASS_EXTERNAL / an external PX4 bus
+  // ArduPilot Rotation enum value (AP_Math/rotations.h; PX4's enum has the same numbers for
+  // these): COMPASS_ORIENT / CAL_MAG0_ROT for an external compass, the board's
+  // AHRS_ORIENTATION / SENS_BOARD_ROT for an internal one. 0..kMaxOrientation.
+  int orient = 0;
+};
+inline constexpr int kMaxOrientation = 37;
+
+// An export refused because the calibration breaks the target's limits (ArduPilot's DIA, ODI,
+// offset and field checks, a value no C float holds, a result in counts for an autopilot):
+// 422 from the daemon, exit 1 from `magcal fit`. what() says which limit and the value.
+class ExportRefused : public std::runtime_error {
+ public:
+  ExportRefused(std::string code, const std::string& message)
+      : std::runtime_error(message), code_(std::move(code)) {}
+  const std::string& code() const { return code_; }
+
+ private:
+  std::string code_;
+};
+
 // Renders an export from the result JSON (so the daemon can export a stored result).
-// Throws std::invalid_argument if the JSON lacks the calibration fields.
+// Throws std::invalid_argument if the JSON lacks the calibration fields, ExportRefused if the
+// calibration cannot be written for the target.
 //   json       the result JSON, pretty-printed
-//   c          C initialisers float mag_b[3], float mag_K[3][3] in input units: c = K (m - b)
-//   ardupilot  COMPASS_OFS_*, COMPASS_DIA_*, COMPASS_ODI_* as a Mission Planner .param file
-//   px4        `param set CAL_MAG0_*` lines for the PX4 shell
+//   c          C initialisers float mag_b[3], float mag_K[3][3] in the result's units and form:
+//              c = K (m - b), datasheet axes
+//   ardupilot  COMPASS_OFS_*, DIA_*, ODI_*, SCALE, ORIENT, EXTERNAL as a Mission Planner .param
+//              file, in the frame AP_Compass_Backend::correct_field works in
+//   px4        `param set CAL_MAG0_*` lines for the PX4 shell, in the frame the PX4 driver
+//              publishes (calibration::Magnetometer::Correct), plus CAL_MAG0_ROT
 // Each ends with a newline.
-std::string render_export(const nlohmann::json& result_json, ExportFormat format);
+std::string render_export(const nlohmann::json& result_json, ExportFormat format,
+                          const ExportOptions& options = {});
 
 // What an autopilot needs: field = matrix * (raw - offset), matrix symmetric (no rotation) and
 // scaled so the corrected field keeps its magnitude (|field| ~ field_radius, not 1).

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -43,6 +44,14 @@ class Service {
   virtual Reply session(const std::string& id) = 0;  // GET /sessions/{id}
   virtual Reply session_result(const std::string& id, const std::optional<std::string>& format) = 0;
   virtual std::string metrics() = 0;  // Prometheus text exposition, names prefixed magcal_
+  // The export's other query parameters (driver, external, orient; web/API.md), passed on
+  // unchecked with the result routes; id empty for GET /result. By default ignored.
+  using ExportParams = std::map<std::string, std::string>;
+  virtual Reply result_with(const std::string& id, const std::optional<std::string>& format,
+                            const ExportParams& params) {
+    (void)params;
+    return id.empty() ? result(format) : session_result(id, format);
+  }
 };
 
 struct ServerOptions {

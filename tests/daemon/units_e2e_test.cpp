@@ -1,0 +1,150 @@
+// magcald's units end to end: binary frames converted by their own gain (also across a gain
+// change mid-session), answers in uT by default, `units` in /fit, --units, and the autopilot
+// exports' query parameters, over real HTTP with the real binary reading a real pty.
+#include <gtest/gtest.h>
+
+#include <string>
+#include <vector>
+
+#include "daemon_harness.hpp"
+#include "magcal/sim/simulator.hpp"
+
+using namespace std::chrono_literals;
+using magcal::testing::DaemonConfig;
+using magcal::testing::DaemonProcess;
+using magcal::testing::PtyPair;
+using magcal::testing::wait_until;
+using nlohmann::json;
+
+namespace {
+
+// HMC5883L sensitivities (datasheet, CRB gain table) of the two gain codes used.
+constexpr double kLsbPerGaussGain2 = 820;
+constexpr double kLsbPerGaussGain5 = 390;
+
+// A bridge whose simulated sensor sits in one physical field: the thesis's K_m and b_m are
+// counts at gain code 2, rescaled for another gain so counts = gauss * LSB/G, as a real chip.
+std::vector<std::uint8_t> frames(std::uint8_t gain_code, double lsb_per_gauss, int count,
+                                 std::uint64_t seed) {
+  magcal::sim::SimOptions o;
+  o.seed = seed;
+  o.rate_hz = 0;
+  o.gain_code = gain_code;
+  const double ratio = lsb_per_gauss / kLsbPerGaussGain2;
+  for (auto& row : o.truth.K)
+    for (double& k : row) k /= ratio;
+  for (double& b : o.truth.b) b *= ratio;
+  o.noise_counts *= ratio;
+  magcal::sim::BridgeSimulator simulator(o);
+  std::vector<std::uint8_t> bytes;
+  for (int i = 0; i < count; ++i) simulator.next_frame(bytes);
+  return bytes;
+}
+
+std::uint64_t session_samples(const DaemonProcess& daemon) {
+  const json status = daemon.status();
+  if (!status.is_object() || !status["session"].is_object()) return 0;
+  return status["session"]["samples"].get<std::uint64_t>();
+}
+
+std::unique_ptr<DaemonProcess> daemon_on(const std::string& device,
+                                         std::vector<std::string> extra = {}) {
+  DaemonConfig config;
+  config.args = {"--device", device, "--format", "binary"};
+  config.args.insert(config.args.end(), extra.begin(), extra.end());
+  auto daemon = std::make_unique<DaemonProcess>(config);
+  daemon->start();
+  EXPECT_TRUE(daemon->wait_healthy()) << daemon->log_text();
+  EXPECT_TRUE(wait_until([&] { return daemon->status()["device"]["connected"] == true; }, 10s))
+      << daemon->log_text();
+  return daemon;
+}
+
+// Collects 500 frames at gain 2 then 500 at gain 5 into one session and stops it.
+void collect_with_gain_change(DaemonProcess& daemon, PtyPair& pty) {
+  ASSERT_EQ(daemon.post("/start").status, 201);
+  pty.write(frames(2, kLsbPerGaussGain2, 500, 3));
+  ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 500; }, 20s));
+  pty.write(frames(5, kLsbPerGaussGain5, 500, 4));
+  ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 1000; }, 20s));
+  ASSERT_EQ(daemon.post("/stop").status, 200);
+}
+
+TEST(DaemonUnits, AnswersInMicroteslaWithEachFrameConvertedByItsOwnGain) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path());
+  collect_with_gain_change(*daemon, pty);
+
+  const auto fitted = daemon->post("/fit", R"({"model": "full"})");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  const json result = fitted.json();
+  EXPECT_EQ(result["units"], "uT");
+  EXPECT_EQ(result["chip"], "hmc5883l");
+  const double radius_ut = result["calibration"]["field_radius"].get<double>();
+  // The thesis sensor's 233-count field at 820 LSB/G: 28.4 uT, inside Earth's 22..67 uT.
+  EXPECT_GT(radius_ut, 22);
+  EXPECT_LT(radius_ut, 67);
+  EXPECT_NEAR(radius_ut, 28.4, 0.5);
+  // b_m = (-63.16, -209.61, -38.62) counts at 820 LSB/G, in uT.
+  EXPECT_NEAR(result["calibration"]["b"][0].get<double>(), -63.16 * 100 / 820, 0.3);
+  EXPECT_NEAR(result["calibration"]["b"][1].get<double>(), -209.61 * 100 / 820, 0.3);
+  // Counts of two gains mixed would not lie on one ellipsoid: the fit would be poor.
+  EXPECT_EQ(result["quality"]["verdict"], "good") << result["quality"].dump();
+  EXPECT_LT(result["verification"]["radius_std"].get<double>(), 0.05);  // noise 1.5 %
+
+  const auto samples = daemon->get("/samples");
+  EXPECT_EQ(samples.body.rfind("x_uT,y_uT,z_uT\n", 0), 0u) << samples.body.substr(0, 40);
+
+  const auto in_gauss = daemon->post("/fit", R"({"model": "full", "units": "gauss"})");
+  ASSERT_EQ(in_gauss.status, 200) << in_gauss.body;
+  EXPECT_EQ(in_gauss.json()["units"], "gauss");
+  EXPECT_NEAR(in_gauss.json()["calibration"]["field_radius"].get<double>(), radius_ut / 100,
+              1e-6 * radius_ut);
+  EXPECT_EQ(daemon->post("/fit", R"({"units": "counts"})").status, 409);
+  EXPECT_EQ(daemon->post("/fit", R"({"units": "tesla"})").status, 400);
+  // Numbers no result can carry are refused, not fitted.
+  EXPECT_EQ(daemon->post("/fit", R"({"field": 1e100})").status, 400);
+  EXPECT_EQ(daemon->post("/fit", R"({"field": 1e-300})").status, 400);
+}
+
+TEST(DaemonUnits, AutopilotExportsTakeTheirFrameFromTheQuery) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path());
+  collect_with_gain_change(*daemon, pty);
+  ASSERT_EQ(daemon->post("/fit", R"({"model": "full"})").status, 200);
+
+  const auto ap = daemon->get("/result?format=ardupilot&external=true&orient=2");
+  ASSERT_EQ(ap.status, 200) << ap.body;
+  EXPECT_EQ(ap.body.find("WARNING"), std::string::npos) << ap.body;
+  EXPECT_NE(ap.body.find("\nCOMPASS_ORIENT,2\n"), std::string::npos) << ap.body;
+  EXPECT_NE(ap.body.find("\nCOMPASS_EXTERNAL,1\n"), std::string::npos) << ap.body;
+  EXPECT_NE(ap.body.find("\nCOMPASS_SCALE,1\n"), std::string::npos) << ap.body;
+  const auto px4 = daemon->get("/result?format=px4&driver=qmc5883l&external=1&orient=8");
+  ASSERT_EQ(px4.status, 200) << px4.body;
+  EXPECT_NE(px4.body.find("qmc5883l"), std::string::npos);
+  EXPECT_NE(px4.body.find("param set CAL_MAG0_ROT 8\n"), std::string::npos) << px4.body;
+  const auto c = daemon->get("/result?format=c");
+  EXPECT_NE(c.body.find("Units: mag_b and m in uT"), std::string::npos) << c.body;
+  EXPECT_EQ(daemon->get("/result?format=ardupilot&orient=99").status, 400);
+  EXPECT_EQ(daemon->get("/result?format=ardupilot&driver=ak8963").status, 400);
+  EXPECT_EQ(daemon->get("/result?format=ardupilot&external=maybe").status, 400);
+}
+
+TEST(DaemonUnits, CountsOnRequestAndThenNoAutopilotExport) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {"--units", "counts"});
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  pty.write(frames(2, kLsbPerGaussGain2, 600, 5));
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 20s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const auto fitted = daemon->post("/fit");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  EXPECT_EQ(fitted.json()["units"], "counts");
+  EXPECT_NEAR(fitted.json()["calibration"]["b"][0].get<double>(), -63.16, 2.0);
+  const auto refused = daemon->get("/result?format=ardupilot");
+  EXPECT_EQ(refused.status, 422) << refused.body;
+  EXPECT_EQ(refused.json()["error"]["code"], "UNITS_NOT_PHYSICAL");
+  EXPECT_EQ(daemon->get("/samples").body.rfind("x_counts,y_counts,z_counts\n", 0), 0u);
+}
+
+}  // namespace

@@ -1,0 +1,6 @@
+# The one units vocabulary (names, spellings, conversion factors) shared by protocol/, fit/,
+# report/ and the tools. Header only, standard C++ only: protocol/ and fit/ both use it and
+# still do not depend on each other.
+add_library(magcal_units INTERFACE)
+target_include_directories(magcal_units INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_compile_features(magcal_units INTERFACE cxx_std_20)

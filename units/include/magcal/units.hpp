@@ -1,0 +1,80 @@
+// The units a magnetometer reading can be in: one table, used by the decoders (to convert a
+// binary frame by its own gain), the fit (to sanity-check the field), the result JSON and the
+// exports (to convert to what an autopilot wants), and every --units option.
+#pragma once
+
+#include <array>
+#include <cctype>
+#include <optional>
+#include <string>
+#include <string_view>
+
+namespace magcal {
+
+enum class Unit {
+  unknown,     // not declared
+  counts,      // raw register counts: their size depends on the chip's gain setting
+  microtesla,  // uT
+  gauss,       // G (the datasheets' unit: sensitivity is given in LSB/gauss)
+  milligauss,  // mG (ArduPilot's COMPASS_OFS_* unit)
+};
+
+struct UnitInfo {
+  Unit unit;
+  const char* name;  // the spelling written in results, headers and comments
+  // How many of this unit make one gauss; 0 when the unit is not a physical one.
+  // 1 G = 100 uT = 1000 mG (1 T = 10^4 G).
+  double per_gauss;
+  std::array<const char*, 4> aliases;  // also accepted by parse_unit (any case)
+};
+
+inline constexpr std::array<UnitInfo, 5> kUnits = {{
+    {Unit::unknown, "unknown", 0, {"unknown", "", "", ""}},
+    {Unit::counts, "counts", 0, {"counts", "count", "lsb", ""}},
+    {Unit::microtesla, "uT", 100, {"ut", "\xc2\xb5t", "microtesla", ""}},
+    {Unit::gauss, "gauss", 1, {"gauss", "g", "ga", ""}},
+    {Unit::milligauss, "mG", 1000, {"mg", "milligauss", "mga", ""}},
+}};
+
+inline const UnitInfo& unit_info(Unit unit) {
+  for (const UnitInfo& info : kUnits)
+    if (info.unit == unit) return info;
+  return kUnits[0];
+}
+
+// "unknown", "counts", "uT", "gauss" or "mG".
+inline const char* to_string(Unit unit) {
+  return unit_info(unit).name;
+}
+
+// Accepts every alias of kUnits in any case ("uT", "ut", "µT", "microtesla", "mG", ...).
+inline std::optional<Unit> parse_unit(std::string_view text) {
+  std::string lower(text);
+  for (char& c : lower) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  if (lower.empty()) return std::nullopt;
+  for (const UnitInfo& info : kUnits)
+    for (const char* alias : info.aliases)
+      if (*alias != '\0' && lower == alias) return info.unit;
+  return std::nullopt;
+}
+
+// True for uT, gauss and mG: a value in them means the same field whatever the gain.
+inline bool is_physical(Unit unit) {
+  return unit_info(unit).per_gauss > 0;
+}
+
+// Factor taking a value in `from` to `to`; nullopt unless both are physical (or equal).
+inline std::optional<double> conversion_factor(Unit from, Unit to) {
+  if (from == to) return 1.0;
+  if (!is_physical(from) || !is_physical(to)) return std::nullopt;
+  return unit_info(to).per_gauss / unit_info(from).per_gauss;
+}
+
+// Factor taking raw counts at `lsb_per_gauss` (the chip's sensitivity at its gain setting) to a
+// physical unit; nullopt for a non-physical target or a non-positive sensitivity.
+inline std::optional<double> counts_factor(double lsb_per_gauss, Unit to) {
+  if (!is_physical(to) || !(lsb_per_gauss > 0)) return std::nullopt;
+  return unit_info(to).per_gauss / lsb_per_gauss;
+}
+
+}  // namespace magcal
