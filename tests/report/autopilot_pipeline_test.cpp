@@ -300,8 +300,10 @@ TEST(AutopilotPipeline, EveryDriverFrameAndFormGivesOurFieldInTheAutopilotsFrame
               const double stated = std::stod(text.substr(at + 22));
               EXPECT_NEAR(worst_upper_deg, stated, 0.05 + 0.02 * stated);
             }
-            std::printf("%-45s spread %.6f (magcal %.6f)  direction error %.5f deg\n",
+            std::printf("%-45s spread %.6f (magcal %.6f)  direction error %.2e deg",
                         name_of(c).c_str(), spread(theirs), spread(ours), worst_deg);
+            if (form == fit::Form::upper) std::printf("  (vs K itself %.3f deg)", worst_upper_deg);
+            std::printf("\n");
             ++cases;
           }
         }
