@@ -99,7 +99,7 @@ void print_counters(const protocol::Decoder& decoder, const protocol::DecoderOpt
       "\"bad_crc\": %llu, "
       "\"bad_header\": %llu, \"bytes_discarded\": %llu, \"sequence_gaps\": %llu, "
       "\"sequence_restarts\": %llu, \"overflow\": %llu, \"bad_lines\": %llu, "
-      "\"lines_ignored\": %llu}\n",
+      "\"lines_ignored\": %llu, \"heartbeats\": %llu}\n",
       protocol::to_string(decoder.format()),
       protocol::to_string(protocol::output_units(options, decoder.format())),
       static_cast<unsigned long long>(c.bytes_in), static_cast<unsigned long long>(c.frames_ok),
@@ -108,7 +108,8 @@ void print_counters(const protocol::Decoder& decoder, const protocol::DecoderOpt
       static_cast<unsigned long long>(c.sequence_gaps),
       static_cast<unsigned long long>(c.sequence_restarts),
       static_cast<unsigned long long>(c.overflow), static_cast<unsigned long long>(c.bad_lines),
-      static_cast<unsigned long long>(c.lines_ignored));
+      static_cast<unsigned long long>(c.lines_ignored),
+      static_cast<unsigned long long>(c.heartbeats));
 }
 
 int usage_error(const std::string& message) {
