@@ -2,7 +2,8 @@
 add_library(magcal_fit STATIC
   src/ellipsoid_als.cpp
   src/fit_calibration.cpp
-  src/sphere_coverage.cpp)
+  src/sphere_coverage.cpp
+  src/verify_calibration.cpp)
 target_include_directories(magcal_fit PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                       PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 # errno from sqrt/pow is never read; without it the compiler can inline sqrt in the O(N) loops.

@@ -2,7 +2,9 @@
 add_library(magcal_report STATIC
   src/result_json.cpp
   src/exports.cpp
-  src/sample_file.cpp)
+  src/sample_file.cpp
+  src/acceptance.cpp
+  src/verification_json.cpp)
 target_include_directories(magcal_report PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(magcal_report
   PUBLIC magcal_fit nlohmann_json::nlohmann_json

@@ -1,8 +1,10 @@
 # Command-line tools sharing the daemon's libraries.
 #   magcal fit     (tools/fit_command.cpp)     offline calibration of a sample file
 #   magcal decode  (tools/decode_command.cpp)  decode a bridge capture, like gpsdecode
+#   magcal verify  (tools/verify_command.cpp)  a stored calibration judged on new samples
 #   magcal-sim     (tools/magcal_sim.cpp)      play a bridge with a magnetometer inside
-add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp)
+add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp verify_command.cpp
+  accept_option.cpp)
 target_link_libraries(magcal PRIVATE magcal_report magcal_fit magcal_protocol magcal_warnings)
 target_compile_definitions(magcal PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")
 

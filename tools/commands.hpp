@@ -1,8 +1,10 @@
 // Subcommands of the `magcal` tool. Each returns the process exit status:
-// 0 success, 1 the data could not be calibrated/decoded, 2 usage or input error.
+// 0 success, 1 the data could not be calibrated/decoded, 2 usage or input error, 3 a result
+// that fails its acceptance limits (--accept).
 #pragma once
 
 namespace magcal::tools {
 int run_fit_command(int argc, char** argv);     // argv[0] == "fit"
 int run_decode_command(int argc, char** argv);  // argv[0] == "decode"
+int run_verify_command(int argc, char** argv);  // argv[0] == "verify"; 3: fails --accept
 }  // namespace magcal::tools

@@ -1,6 +1,7 @@
 // `magcal fit [options] FILE|-`: fit a calibration to a file of samples, print the result JSON
 // (the same JSON as the daemon's /result) or an export of it on stdout.
-// Exit status: 0 a result (any verdict), 1 a refusal, 2 a usage or input error.
+// Exit status: 0 a result (any verdict; with --accept: passed), 1 a refusal, 2 a usage or input
+// error, 3 a result that fails --accept.
 #include <cerrno>
 #include <charconv>
 #include <cmath>
@@ -15,6 +16,7 @@
 #include <string_view>
 #include <system_error>
 
+#include "accept_option.hpp"
 #include "commands.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/report/report.hpp"
@@ -28,7 +30,8 @@ constexpr const char* kFitUsage =
     "Fits a magnetometer calibration C = K (m - b) to the samples in FILE (or stdin with '-')\n"
     "and prints the result JSON on stdout. Exit status: 0 a result (read quality.verdict:\n"
     "good, marginal or poor), 1 the data cannot determine a calibration (the refusal JSON is\n"
-    "printed on stdout), 2 a usage or input error (named on stderr).\n"
+    "printed on stdout), 2 a usage or input error (named on stderr), 3 the result fails\n"
+    "--accept (the failing checks are named on stderr).\n"
     "\n"
     "Input: one sample per line, numbers separated by commas and/or whitespace. Lines starting\n"
     "with '#', blank lines and a header line (a first line without numbers) are skipped.\n"
@@ -51,6 +54,10 @@ constexpr const char* kFitUsage =
     "  --no-outlier-rejection\n"
     "                   use every sample (default: samples far off the ellipsoid are excluded\n"
     "                   and counted in samples.outliers)\n"
+    "  --accept FILE|k=v,...\n"
+    "                   acceptance limits (a file of key = value lines, or e.g.\n"
+    "                   coverage_min=0.9,radius_std_max=0.02,verdicts=good|marginal); the\n"
+    "                   result gains \"acceptance\" and the exit status says pass (0) or fail (3)\n"
     "  -h, --help       this text\n";
 
 // A usage or input problem: printed on stderr, exit status 2.
@@ -63,6 +70,7 @@ struct FitCommandOptions {
   fit::FitOptions fit;
   report::SampleFileOptions file;
   report::ExportFormat format = report::ExportFormat::json;
+  std::optional<report::AcceptanceLimits> accept;
   std::string input;  // path, or "-" for stdin
   bool help = false;
 };
@@ -156,6 +164,12 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
       options.fit.units = *units;
     } else if (arg == "--seed") {
       options.fit.seed = parse_seed(value());
+    } else if (arg == "--accept") {
+      try {
+        options.accept = read_accept_option(value());
+      } catch (const report::AcceptanceError& error) {
+        throw UsageError{error.what()};
+      }
     } else if (arg == "--no-outlier-rejection") {
       no_value();
       options.fit.reject_outliers = false;
@@ -211,10 +225,11 @@ int run(int argc, char** argv) {
   report::ResultContext context;
   context.skipped_lines = file.skipped_lines;
   context.units = options.fit.units;
-  const nlohmann::json result = report::result_to_json(*outcome.result, context);
+  nlohmann::json result = report::result_to_json(*outcome.result, context);
+  const bool passed = !options.accept || report_acceptance(result, *options.accept, "magcal fit");
   const std::string text = report::render_export(result, options.format);
   std::fwrite(text.data(), 1, text.size(), stdout);
-  return 0;
+  return passed ? 0 : 3;
 }
 
 }  // namespace

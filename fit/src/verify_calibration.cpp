@@ -1,0 +1,70 @@
+// A stored calibration applied unchanged to new samples: sphere, residuals, coverage.
+#include <algorithm>
+#include <cmath>
+
+#include <Eigen/LU>  // determinant()
+
+#include "magcal/fit/verify.hpp"
+
+namespace magcal::fit {
+namespace {
+
+VerificationOutcome refuse(const char* code, std::string message) {
+  VerificationOutcome outcome;
+  outcome.refusal = VerificationRefusal{code, std::move(message)};
+  return outcome;
+}
+
+}  // namespace
+
+VerificationOutcome verify_calibration(const std::vector<Eigen::Vector3d>& samples,
+                                       const Eigen::Matrix3d& K, const Eigen::Vector3d& b,
+                                       double target_field) {
+  if (!K.allFinite() || !b.allFinite() || !std::isfinite(target_field) || target_field <= 0)
+    return refuse("BAD_CALIBRATION", "the calibration holds a non-finite K, b or target field");
+  // A singular K maps the samples onto a plane: the verification sphere would mean nothing.
+  if (!(std::abs(K.determinant()) > 0))
+    return refuse("BAD_CALIBRATION", "the calibration's K is singular");
+  // The sphere fit needs 4 samples at least; fewer cannot say anything about a calibration.
+  if (samples.size() < 4)
+    return refuse("TOO_FEW_SAMPLES",
+                  "verification needs at least 4 samples, got " + std::to_string(samples.size()));
+  std::vector<Eigen::Vector3d> calibrated;
+  calibrated.reserve(samples.size());
+  for (const Eigen::Vector3d& m : samples) {
+    if (!m.allFinite()) return refuse("NON_FINITE_INPUT", "a sample is NaN or infinite");
+    calibrated.push_back(K * (m - b));
+  }
+  const auto sphere = fit_sphere(calibrated);
+  if (!sphere || !sphere->center.allFinite() || !std::isfinite(sphere->radius) ||
+      !std::isfinite(sphere->radius_std))
+    return refuse("DEGENERATE_GEOMETRY",
+                  "the calibrated samples do not determine a sphere (on a plane or a line?)");
+
+  Verification v;
+  v.sphere = *sphere;
+  v.samples = samples.size();
+  std::vector<double> magnitudes;
+  magnitudes.reserve(calibrated.size());
+  double sum = 0, sum_sq = 0;
+  for (const Eigen::Vector3d& c : calibrated) {
+    const double r = c.norm() - target_field;
+    sum += r;
+    sum_sq += r * r;
+    magnitudes.push_back(std::abs(r));
+  }
+  const double n = static_cast<double>(calibrated.size());
+  v.residuals.mean = sum / n;
+  v.residuals.rms = std::sqrt(sum_sq / n);
+  std::sort(magnitudes.begin(), magnitudes.end());
+  v.residuals.max_abs = magnitudes.back();
+  // Nearest rank: the smallest value with at least 95 % of the samples at or below it.
+  const auto rank = static_cast<std::size_t>(std::ceil(0.95 * n));
+  v.residuals.p95_abs = magnitudes[std::max<std::size_t>(rank, 1) - 1];
+  v.coverage = compute_coverage(samples, b, K);
+  if (!std::isfinite(v.residuals.rms) || !std::isfinite(v.residuals.max_abs))
+    return refuse("NON_FINITE_INPUT", "the calibrated samples overflow");
+  return {v, std::nullopt};
+}
+
+}  // namespace magcal::fit

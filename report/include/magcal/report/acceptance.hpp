@@ -1,0 +1,66 @@
+// Acceptance limits: the pass/fail a test station acts on, judged on a result JSON (a fit's, or
+// a verification's). Pure: no I/O. The checks are listed once, in kAcceptanceChecks
+// (acceptance.cpp); the config's [acceptance] keys, the "acceptance" request field, `magcal fit
+// --accept` and the result's acceptance.checks[].name all use those names.
+#pragma once
+
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace magcal::report {
+
+// Every limit is optional; an unset limit is not checked. Calibrated values are in units of
+// the target field (1 unless fitted with `field`), so 0.02 means 2 % of the field.
+struct AcceptanceLimits {
+  std::optional<double> radius_std_max;  // verification.radius_std, calibrated units
+  std::optional<double> center_max;      // |verification.center|, calibrated units
+  std::optional<double> radius_min;      // verification.radius, calibrated units
+  std::optional<double> radius_max;      // verification.radius, calibrated units
+  std::optional<double> coverage_min;    // coverage.fraction, 0..1
+  std::optional<double> b_stddev_max;    // largest |calibration.b_stddev[i]|, input units
+  std::optional<double> field_ut_min;    // field magnitude the samples show, µT
+  std::optional<double> field_ut_max;    // field magnitude the samples show, µT
+  // Allowed quality.verdict values (fits only: a verification has no verdict of its own).
+  std::optional<std::vector<std::string>> verdicts;
+
+  bool empty() const;
+};
+
+// A bad key or value; the message names it and what was expected.
+class AcceptanceError : public std::invalid_argument {
+ public:
+  using std::invalid_argument::invalid_argument;
+};
+
+// Sets one limit from text ("0.02"; verdicts "good|marginal" or "good,marginal").
+void set_acceptance_limit(AcceptanceLimits& limits, const std::string& key,
+                          const std::string& value);
+
+// Overrides `base` with the keys of a JSON object ({"coverage_min": 0.9, "verdicts": ["good"]});
+// a null value clears that limit. Throws AcceptanceError for an unknown key or a bad value.
+AcceptanceLimits merge_acceptance_json(AcceptanceLimits base, const nlohmann::json& object);
+
+// "k=v,k=v" (verdicts separated by '|' there). Throws AcceptanceError.
+AcceptanceLimits parse_acceptance_list(const std::string& text);
+
+// `key = value` lines, '#' comments, blank lines; section headers are allowed and only the
+// [acceptance] section's keys are read when the text has any section (so a magcald config file
+// can be passed as it is). Throws AcceptanceError naming the line.
+AcceptanceLimits parse_acceptance_text(const std::string& text);
+
+// The limits as JSON, with the same names (for logs and the docs' example).
+nlohmann::json acceptance_limits_json(const AcceptanceLimits& limits);
+
+// {"pass": bool, "checks": [{"name", "value", "limit", "pass"}, ...]} for the set limits, in
+// table order. A value the result cannot give (e.g. µT for a result in counts) is null, fails,
+// and the check carries "reason". Never NaN: a non-finite value is null with a reason too.
+nlohmann::json evaluate_acceptance(const nlohmann::json& result, const AcceptanceLimits& limits);
+
+// The names of the checks, in table order (docs and usage texts list them from here).
+std::vector<std::string> acceptance_check_names();
+
+}  // namespace magcal::report

@@ -1,0 +1,33 @@
+// The verification JSON: a stored calibration applied to a second rotation's samples
+// (fit/verify.hpp), written with the same field names as the result JSON where they mean the
+// same thing, so acceptance limits read both alike. No I/O.
+#pragma once
+
+#include <string>
+
+#include <Eigen/Core>
+#include <nlohmann/json.hpp>
+
+#include "magcal/fit/verify.hpp"
+
+namespace magcal::report {
+
+// K, b and the target field of a result JSON. Throws std::invalid_argument naming what is
+// missing or not finite (a result JSON from elsewhere is untrusted input).
+struct AppliedCalibration {
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero();
+  double target_field = 1;
+};
+AppliedCalibration calibration_from_json(const nlohmann::json& result_json);
+
+// {"kind": "verification", "units", "calibration" (the result's, unchanged), "verification"
+// {center, radius, radius_std}, "residuals" {mean, rms, max_abs, p95_abs}, "coverage" (as in
+// the result JSON), "samples" {"total"}}. Throws NonFiniteValueError for a NaN (a bug).
+nlohmann::json verification_to_json(const fit::Verification& verification,
+                                    const nlohmann::json& result_json);
+
+// {"error": {"code", "message"}} for a verification that cannot be made.
+nlohmann::json verification_refusal_to_json(const fit::VerificationRefusal& refusal);
+
+}  // namespace magcal::report

@@ -1,0 +1,328 @@
+// Acceptance limits judged on a result JSON: one table of checks, read by every parser and by
+// the evaluation.
+#include "magcal/report/acceptance.hpp"
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <sstream>
+
+namespace magcal::report {
+namespace {
+
+using nlohmann::json;
+
+// What a check reads from a result: a number, or why there is none.
+struct Reading {
+  std::optional<double> value;
+  std::string reason;  // set when value is nullopt
+};
+
+const json* find(const json& object, std::initializer_list<const char*> path) {
+  const json* at = &object;
+  for (const char* key : path) {
+    if (!at->is_object() || !at->contains(key)) return nullptr;
+    at = &(*at)[key];
+  }
+  return at;
+}
+
+Reading number_at(const json& result, std::initializer_list<const char*> path) {
+  const json* value = find(result, path);
+  if (value == nullptr || !value->is_number()) return {std::nullopt, "not in the result"};
+  return {value->get<double>(), {}};
+}
+
+Reading verification_center(const json& result) {
+  const json* center = find(result, {"verification", "center"});
+  if (center == nullptr || !center->is_array() || center->size() != 3)
+    return {std::nullopt, "not in the result"};
+  double sum = 0;
+  for (const json& c : *center) {
+    if (!c.is_number()) return {std::nullopt, "not in the result"};
+    sum += c.get<double>() * c.get<double>();
+  }
+  return {std::sqrt(sum), {}};
+}
+
+Reading largest_b_stddev(const json& result) {
+  const json* b = find(result, {"calibration", "b_stddev"});
+  if (b == nullptr || !b->is_array() || b->size() != 3) return {std::nullopt, "not in the result"};
+  double largest = 0;
+  for (const json& s : *b) {
+    if (!s.is_number()) return {std::nullopt, "not in the result"};
+    largest = std::max(largest, std::abs(s.get<double>()));
+  }
+  return {largest, {}};
+}
+
+// The field magnitude the samples show, in µT: the raw field radius scaled by how far the
+// calibrated samples' sphere is from the target (1 for a fit's own samples, by construction
+// close to it; a verification's second rotation may differ).
+Reading field_ut(const json& result) {
+  const Reading radius = number_at(result, {"verification", "radius"});
+  const Reading field = number_at(result, {"calibration", "field_radius"});
+  const Reading target = number_at(result, {"calibration", "target_field"});
+  if (!radius.value || !field.value || !target.value || *target.value <= 0)
+    return {std::nullopt, "not in the result"};
+  const std::string units = result.value("units", std::string("unknown"));
+  // 1 gauss = 100 µT; 1 mG = 0.1 µT.
+  double ut_per_unit = 0;
+  if (units == "uT") ut_per_unit = 1;
+  if (units == "gauss") ut_per_unit = 100;
+  if (units == "mG") ut_per_unit = 0.1;
+  if (ut_per_unit == 0)
+    return {std::nullopt,
+            "the result is in " + units + ", which cannot be converted to µT (fit with --units)"};
+  return {*field.value * *radius.value / *target.value * ut_per_unit, {}};
+}
+
+enum class Compare { at_most, at_least };
+
+// One row per check: its name (the key in every input and the name in the output), the limit it
+// reads and how the result's value is found and compared.
+struct NumericCheck {
+  const char* name;
+  std::optional<double> AcceptanceLimits::*limit;
+  Compare compare;
+  Reading (*read)(const json& result);
+};
+
+const NumericCheck kAcceptanceChecks[] = {
+    {"radius_std_max", &AcceptanceLimits::radius_std_max, Compare::at_most,
+     [](const json& r) {
+       return number_at(r, {"verification", "radius_std"});
+     }},
+    {"center_max", &AcceptanceLimits::center_max, Compare::at_most, verification_center},
+    {"radius_min", &AcceptanceLimits::radius_min, Compare::at_least,
+     [](const json& r) {
+       return number_at(r, {"verification", "radius"});
+     }},
+    {"radius_max", &AcceptanceLimits::radius_max, Compare::at_most,
+     [](const json& r) {
+       return number_at(r, {"verification", "radius"});
+     }},
+    {"coverage_min", &AcceptanceLimits::coverage_min, Compare::at_least,
+     [](const json& r) {
+       return number_at(r, {"coverage", "fraction"});
+     }},
+    {"b_stddev_max", &AcceptanceLimits::b_stddev_max, Compare::at_most, largest_b_stddev},
+    {"field_ut_min", &AcceptanceLimits::field_ut_min, Compare::at_least, field_ut},
+    {"field_ut_max", &AcceptanceLimits::field_ut_max, Compare::at_most, field_ut},
+};
+// The one non-numeric check, listed after the table.
+constexpr const char* kVerdictsCheck = "verdicts";
+constexpr const char* kVerdictNames[] = {"good", "marginal", "poor"};
+
+const NumericCheck* find_check(const std::string& name) {
+  for (const NumericCheck& check : kAcceptanceChecks)
+    if (name == check.name) return &check;
+  return nullptr;
+}
+
+std::string known_keys() {
+  std::string out;
+  for (const std::string& name : acceptance_check_names()) out += (out.empty() ? "" : ", ") + name;
+  return out;
+}
+
+double parse_limit(const std::string& key, const std::string& text) {
+  double value = 0;
+  const char* last = text.data() + text.size();
+  const auto [ptr, ec] = std::from_chars(text.data(), last, value);
+  if (text.empty() || ec != std::errc() || ptr != last || !std::isfinite(value) || value < 0)
+    throw AcceptanceError("acceptance " + key + ": '" + text + "' is not a number >= 0");
+  return value;
+}
+
+std::vector<std::string> checked_verdicts(const std::vector<std::string>& names) {
+  if (names.empty()) throw AcceptanceError("acceptance verdicts: name at least one verdict");
+  for (const std::string& name : names) {
+    if (std::find(std::begin(kVerdictNames), std::end(kVerdictNames), name) ==
+        std::end(kVerdictNames))
+      throw AcceptanceError("acceptance verdicts: '" + name +
+                            "' is not one of good, marginal, poor");
+  }
+  return names;
+}
+
+std::string trim(const std::string& text) {
+  const auto first = text.find_first_not_of(" \t\r");
+  if (first == std::string::npos) return {};
+  const auto last = text.find_last_not_of(" \t\r");
+  return text.substr(first, last - first + 1);
+}
+
+std::vector<std::string> split(const std::string& text, const std::string& separators) {
+  std::vector<std::string> out;
+  std::string current;
+  for (char c : text) {
+    if (separators.find(c) != std::string::npos) {
+      out.push_back(trim(current));
+      current.clear();
+    } else {
+      current.push_back(c);
+    }
+  }
+  out.push_back(trim(current));
+  return out;
+}
+
+}  // namespace
+
+bool AcceptanceLimits::empty() const {
+  for (const NumericCheck& check : kAcceptanceChecks)
+    if ((this->*check.limit).has_value()) return false;
+  return !verdicts.has_value();
+}
+
+std::vector<std::string> acceptance_check_names() {
+  std::vector<std::string> names;
+  for (const NumericCheck& check : kAcceptanceChecks) names.emplace_back(check.name);
+  names.emplace_back(kVerdictsCheck);
+  return names;
+}
+
+void set_acceptance_limit(AcceptanceLimits& limits, const std::string& key,
+                          const std::string& value) {
+  if (key == kVerdictsCheck) {
+    limits.verdicts = checked_verdicts(split(value, "|,"));
+    return;
+  }
+  const NumericCheck* check = find_check(key);
+  if (check == nullptr)
+    throw AcceptanceError("unknown acceptance key '" + key + "' (known: " + known_keys() + ")");
+  limits.*check->limit = parse_limit(key, value);
+}
+
+AcceptanceLimits merge_acceptance_json(AcceptanceLimits base, const json& object) {
+  if (!object.is_object()) throw AcceptanceError("acceptance must be a JSON object");
+  for (const auto& [key, value] : object.items()) {
+    if (key == kVerdictsCheck) {
+      if (value.is_null()) {
+        base.verdicts.reset();
+        continue;
+      }
+      std::vector<std::string> names;
+      if (value.is_array()) {
+        for (const json& name : value) {
+          if (!name.is_string())
+            throw AcceptanceError("acceptance verdicts must be an array of strings");
+          names.push_back(name.get<std::string>());
+        }
+      } else {
+        throw AcceptanceError("acceptance verdicts must be an array of strings");
+      }
+      base.verdicts = checked_verdicts(names);
+      continue;
+    }
+    const NumericCheck* check = find_check(key);
+    if (check == nullptr)
+      throw AcceptanceError("unknown acceptance key '" + key + "' (known: " + known_keys() + ")");
+    if (value.is_null()) {
+      (base.*check->limit).reset();
+    } else if (value.is_number() && std::isfinite(value.get<double>()) &&
+               value.get<double>() >= 0) {
+      base.*check->limit = value.get<double>();
+    } else {
+      throw AcceptanceError("acceptance " + key + " must be a number >= 0 (or null)");
+    }
+  }
+  return base;
+}
+
+AcceptanceLimits parse_acceptance_list(const std::string& text) {
+  AcceptanceLimits limits;
+  for (const std::string& item : split(text, ",")) {
+    if (item.empty()) continue;
+    const auto equals = item.find('=');
+    if (equals == std::string::npos)
+      throw AcceptanceError("acceptance: expected key=value, got '" + item + "'");
+    set_acceptance_limit(limits, trim(item.substr(0, equals)), trim(item.substr(equals + 1)));
+  }
+  return limits;
+}
+
+AcceptanceLimits parse_acceptance_text(const std::string& text) {
+  AcceptanceLimits limits;
+  std::istringstream in(text);
+  const bool has_sections = text.find('[') != std::string::npos;
+  bool in_acceptance = !has_sections;
+  std::string line;
+  for (int number = 1; std::getline(in, line); ++number) {
+    const auto hash = line.find('#');
+    const std::string content = trim(hash == std::string::npos ? line : line.substr(0, hash));
+    if (content.empty()) continue;
+    if (content.front() == '[') {
+      in_acceptance = content == "[acceptance]";
+      continue;
+    }
+    if (!in_acceptance) continue;
+    const auto equals = content.find('=');
+    try {
+      if (equals == std::string::npos)
+        throw AcceptanceError("expected 'key = value', got '" + content + "'");
+      set_acceptance_limit(limits, trim(content.substr(0, equals)),
+                           trim(content.substr(equals + 1)));
+    } catch (const AcceptanceError& error) {
+      throw AcceptanceError("line " + std::to_string(number) + ": " + error.what());
+    }
+  }
+  return limits;
+}
+
+json acceptance_limits_json(const AcceptanceLimits& limits) {
+  json out = json::object();
+  for (const NumericCheck& check : kAcceptanceChecks)
+    if (const auto& limit = limits.*check.limit) out[check.name] = *limit;
+  if (limits.verdicts) out[kVerdictsCheck] = *limits.verdicts;
+  return out;
+}
+
+json evaluate_acceptance(const json& result, const AcceptanceLimits& limits) {
+  json checks = json::array();
+  bool all_pass = true;
+  for (const NumericCheck& check : kAcceptanceChecks) {
+    const std::optional<double>& limit = limits.*check.limit;
+    if (!limit) continue;
+    Reading reading = check.read(result);
+    if (reading.value && !std::isfinite(*reading.value)) {
+      reading.value.reset();
+      reading.reason = "not a finite number";
+    }
+    json row = {{"name", check.name}, {"limit", *limit}};
+    bool pass = false;
+    if (reading.value) {
+      row["value"] = *reading.value;
+      pass =
+          check.compare == Compare::at_most ? *reading.value <= *limit : *reading.value >= *limit;
+    } else {
+      row["value"] = nullptr;
+      row["reason"] = reading.reason;
+    }
+    row["pass"] = pass;
+    all_pass = all_pass && pass;
+    checks.push_back(std::move(row));
+  }
+  // A verification has no verdict of its own (its calibration's verdict was judged at the fit).
+  if (limits.verdicts) {
+    if (const json* verdict = find(result, {"quality", "verdict"})) {
+      json row = {{"name", kVerdictsCheck}, {"limit", *limits.verdicts}};
+      bool pass = false;
+      if (verdict->is_string()) {
+        row["value"] = *verdict;
+        pass = std::find(limits.verdicts->begin(), limits.verdicts->end(),
+                         verdict->get<std::string>()) != limits.verdicts->end();
+      } else {
+        row["value"] = nullptr;
+        row["reason"] = "not in the result";
+      }
+      row["pass"] = pass;
+      all_pass = all_pass && pass;
+      checks.push_back(std::move(row));
+    }
+  }
+  return {{"pass", all_pass}, {"checks", std::move(checks)}};
+}
+
+}  // namespace magcal::report

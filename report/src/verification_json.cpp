@@ -1,0 +1,94 @@
+// The verification JSON, and the calibration read back from a result JSON to be verified.
+#include <cmath>
+
+#include "magcal/report/report.hpp"
+#include "magcal/report/verification.hpp"
+
+namespace magcal::report {
+namespace {
+
+using nlohmann::json;
+
+double finite_number(const json& value, const std::string& name) {
+  if (!value.is_number() || !std::isfinite(value.get<double>()))
+    throw std::invalid_argument("result JSON: '" + name + "' is not a finite number");
+  return value.get<double>();
+}
+
+Eigen::Vector3d vector_of(const json& value, const std::string& name) {
+  if (!value.is_array() || value.size() != 3)
+    throw std::invalid_argument("result JSON: '" + name + "' is not an array of 3 numbers");
+  Eigen::Vector3d out;
+  for (Eigen::Index i = 0; i < 3; ++i)
+    out[i] =
+        finite_number(value[static_cast<std::size_t>(i)], name + "[" + std::to_string(i) + "]");
+  return out;
+}
+
+// Every number written goes through here (the result JSON's rule: a NaN is a bug, thrown).
+double checked(double value, const std::string& name) {
+  if (!std::isfinite(value))
+    throw NonFiniteValueError("verification field '" + name + "' is not finite");
+  return value;
+}
+
+}  // namespace
+
+AppliedCalibration calibration_from_json(const json& result) {
+  if (!result.is_object() || !result.contains("calibration") || !result["calibration"].is_object())
+    throw std::invalid_argument("result JSON has no 'calibration' object");
+  const json& calibration = result["calibration"];
+  AppliedCalibration out;
+  if (!calibration.contains("K") || !calibration["K"].is_array() || calibration["K"].size() != 3)
+    throw std::invalid_argument("result JSON: 'calibration.K' is not a 3x3 array");
+  for (Eigen::Index r = 0; r < 3; ++r)
+    out.K.row(r) = vector_of(calibration["K"][static_cast<std::size_t>(r)],
+                             "calibration.K[" + std::to_string(r) + "]")
+                       .transpose();
+  if (!calibration.contains("b")) throw std::invalid_argument("result JSON has no 'calibration.b'");
+  out.b = vector_of(calibration["b"], "calibration.b");
+  if (calibration.contains("target_field")) {
+    out.target_field = finite_number(calibration["target_field"], "calibration.target_field");
+    if (out.target_field <= 0)
+      throw std::invalid_argument("result JSON: 'calibration.target_field' is not positive");
+  }
+  return out;
+}
+
+json verification_to_json(const fit::Verification& v, const json& result) {
+  std::string hit;
+  hit.reserve(v.coverage.hit.size());
+  for (bool region_hit : v.coverage.hit) hit.push_back(region_hit ? '1' : '0');
+  json center = json::array();
+  for (Eigen::Index i = 0; i < 3; ++i)
+    center.push_back(checked(v.sphere.center[i], "verification.center"));
+  return {
+      {"magcal_version", MAGCAL_VERSION},
+      {"kind", "verification"},
+      {"units", result.value("units", std::string("unknown"))},
+      {"calibration", result.at("calibration")},
+      {"verification",
+       {{"center", center},
+        {"radius", checked(v.sphere.radius, "verification.radius")},
+        {"radius_std", checked(v.sphere.radius_std, "verification.radius_std")}}},
+      {"residuals",
+       {{"mean", checked(v.residuals.mean, "residuals.mean")},
+        {"rms", checked(v.residuals.rms, "residuals.rms")},
+        {"max_abs", checked(v.residuals.max_abs, "residuals.max_abs")},
+        {"p95_abs", checked(v.residuals.p95_abs, "residuals.p95_abs")}}},
+      {"coverage",
+       {{"fraction", checked(v.coverage.fraction, "coverage.fraction")},
+        {"regions_total", v.coverage.regions_total},
+        {"regions_hit", v.coverage.regions_hit},
+        {"bands", fit::kCoverageBands},
+        {"sectors", fit::kCoverageSectors},
+        {"hit", hit}}},
+      {"samples", {{"total", v.samples}}},
+  };
+}
+
+json verification_refusal_to_json(const fit::VerificationRefusal& refusal) {
+  return {{"error", {{"code", refusal.code}, {"message", refusal.message}}}};
+}
+
+}  // namespace magcal::report

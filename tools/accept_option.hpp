@@ -1,0 +1,22 @@
+// `--accept FILE|k=v,...` of `magcal fit` and `magcal verify`: acceptance limits from a file
+// (key = value lines; a magcald config's [acceptance] section) or from the argument itself.
+#pragma once
+
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "magcal/report/acceptance.hpp"
+
+namespace magcal::tools {
+
+// An existing file is read; otherwise text holding '=' is a list. Throws
+// report::AcceptanceError saying which (and why) for anything else.
+report::AcceptanceLimits read_accept_option(const std::string& text);
+
+// Adds "acceptance" to `result`, names each failing check on stderr ("<tool>: acceptance
+// failed: coverage_min: 0.61 < 0.9"); returns whether every check passed.
+bool report_acceptance(nlohmann::json& result, const report::AcceptanceLimits& limits,
+                       const char* tool);
+
+}  // namespace magcal::tools
