@@ -4,7 +4,9 @@
 #include <sstream>
 
 #include "magcal/fit/fit.hpp"
+#include "magcal/fit/verify.hpp"
 #include "magcal/report/report.hpp"
+#include "magcal/report/verification.hpp"
 #include "storage.hpp"
 
 namespace magcal::daemon {
@@ -99,7 +101,7 @@ Reply DaemonService::fit(const json& body) {
   options.units = fit::FitOptions::Units::counts;  // the decoder hands on raw register counts
   if (!body.is_null()) {
     if (!body.is_object()) return error_reply(400, "BAD_REQUEST", "the body must be a JSON object");
-    if (auto error = unknown_key(body, {"model", "form", "field"})) return *error;
+    if (auto error = unknown_key(body, {"model", "form", "field", "acceptance"})) return *error;
     if (body.contains("model") && !body["model"].is_null()) {
       const auto model = body["model"].is_string()
                              ? fit::parse_model(body["model"].get<std::string>())
@@ -120,6 +122,8 @@ Reply DaemonService::fit(const json& body) {
       options.field = body["field"].get<double>();
     }
   }
+  report::AcceptanceLimits limits;
+  if (auto error = request_acceptance(body, limits)) return *error;
   auto snapshot = store_.snapshot();
   if (!snapshot)
     return error_reply(409, "NO_SESSION", "there is no session to fit; POST /start first");
@@ -128,8 +132,71 @@ Reply DaemonService::fit(const json& body) {
   report::ResultContext context;
   context.units = report::Units::counts;  // as the fit options above: raw register counts
   json result = report::result_to_json(*outcome.result, context);
+  if (!limits.empty()) result["acceptance"] = report::evaluate_acceptance(result, limits);
   store_.store_result(snapshot->session_id, result, fit::to_string(outcome.result->verdict));
   return json_reply(200, std::move(result));
+}
+
+void DaemonService::set_acceptance(report::AcceptanceLimits limits) {
+  acceptance_ = std::move(limits);
+}
+
+std::optional<Reply> DaemonService::request_acceptance(const json& body,
+                                                       report::AcceptanceLimits& limits) const {
+  limits = acceptance_;
+  if (!body.is_object() || !body.contains("acceptance") || body["acceptance"].is_null())
+    return std::nullopt;
+  try {
+    limits = report::merge_acceptance_json(acceptance_, body["acceptance"]);
+  } catch (const report::AcceptanceError& error) {
+    return error_reply(400, "BAD_REQUEST", error.what());
+  }
+  return std::nullopt;
+}
+
+Reply DaemonService::verify(const json& body) {
+  if (!body.is_object())
+    return error_reply(400, "BAD_REQUEST",
+                       R"(the body must be a JSON object, e.g. {"calibration": "latest"})");
+  if (auto error = unknown_key(body, {"calibration", "acceptance"})) return *error;
+  if (!body.contains("calibration") || !body["calibration"].is_string())
+    return error_reply(400, "BAD_REQUEST",
+                       "calibration must be a session id or \"latest\" (the newest fit)");
+  report::AcceptanceLimits limits;
+  if (auto error = request_acceptance(body, limits)) return *error;
+  const std::string source = body["calibration"].get<std::string>();
+  std::optional<json> stored;
+  std::string source_session = source;
+  if (source == "latest") {
+    stored = store_.latest_result();
+    const json summary = store_.latest_result_summary();
+    if (summary.is_object()) source_session = summary.value("session_id", std::string());
+  } else {
+    stored = store_.session_result(source);
+  }
+  if (!stored)
+    return error_reply(404, "NO_RESULT",
+                       source == "latest" ? std::string("no fit yet; POST /fit first")
+                                          : "session '" + source + "' has no fit (or is unknown)");
+  report::AppliedCalibration calibration;
+  try {
+    calibration = report::calibration_from_json(*stored);
+  } catch (const std::invalid_argument& error) {
+    return error_reply(422, "BAD_CALIBRATION", error.what());
+  }
+  auto snapshot = store_.snapshot();
+  if (!snapshot)
+    return error_reply(409, "NO_SESSION", "there is no session to verify; POST /start first");
+  const fit::VerificationOutcome outcome = fit::verify_calibration(
+      snapshot->samples, calibration.K, calibration.b, calibration.target_field);
+  if (!outcome.ok()) return json_reply(422, report::verification_refusal_to_json(*outcome.refusal));
+  json verification = report::verification_to_json(*outcome.result, *stored);
+  verification["session_id"] = snapshot->session_id;
+  verification["calibration_source"] = {{"session_id", source_session}};
+  if (!limits.empty())
+    verification["acceptance"] = report::evaluate_acceptance(verification, limits);
+  store_.store_verification(snapshot->session_id, verification);
+  return json_reply(200, std::move(verification));
 }
 
 Reply export_reply(const json& result, const std::optional<std::string>& format) {

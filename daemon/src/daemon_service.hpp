@@ -7,6 +7,7 @@
 #include <string>
 
 #include "device_reader.hpp"
+#include "magcal/report/acceptance.hpp"
 #include "magcal/web/service.hpp"
 #include "session_store.hpp"
 
@@ -19,6 +20,9 @@ class DaemonService final : public web::Service {
   web::Reply start_session(const nlohmann::json& body) override;
   web::Reply stop_session() override;
   web::Reply fit(const nlohmann::json& body) override;
+  // Applies a stored calibration ({"calibration": "<session id>"|"latest"}) unchanged to the
+  // current session's samples (a second rotation), judged by the acceptance limits.
+  web::Reply verify(const nlohmann::json& body) override;
   web::Reply result(const std::optional<std::string>& format) override;
   nlohmann::json status() override;
   web::Reply samples() override;
@@ -28,11 +32,19 @@ class DaemonService final : public web::Service {
                             const std::optional<std::string>& format) override;
   std::string metrics() override;
 
+  // The config's [acceptance] limits; call before the server starts (read by HTTP workers).
+  void set_acceptance(report::AcceptanceLimits limits);
+
  private:
+  // The limits of a request: the config's, overridden by the body's "acceptance" (400 if bad).
+  std::optional<web::Reply> request_acceptance(const nlohmann::json& body,
+                                               report::AcceptanceLimits& limits) const;
+
   SessionStore& store_;
   const DeviceReader& device_;
   const bool auth_required_;
   const std::chrono::steady_clock::time_point started_;
+  report::AcceptanceLimits acceptance_;
 };
 
 // Reply for a stored result in the requested export format (400 for an unknown format).

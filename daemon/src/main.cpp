@@ -175,6 +175,7 @@ int run(const Options& options) {
   if (sim) sim->start();
 
   DaemonService service(store, device, token.has_value());
+  service.set_acceptance(options.acceptance);
   magcal::web::ServerOptions server_options;
   server_options.host = options.listen_host;
   server_options.port = options.listen_port;

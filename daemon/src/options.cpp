@@ -132,17 +132,32 @@ void apply_config_file(const std::string& path, Options& options) {
   std::ifstream in(path);
   if (!in) throw OptionsError("cannot read config file '" + path + "'");
   std::string line;
+  bool in_acceptance = false;  // after an [acceptance] line
   for (int number = 1; std::getline(in, line); ++number) {
     const std::string where = path + ":" + std::to_string(number) + ": ";
     const auto hash = line.find('#');
     const std::string content = trim(hash == std::string::npos ? line : line.substr(0, hash));
     if (content.empty()) continue;
+    if (content.front() == '[') {
+      if (content != "[acceptance]")
+        throw OptionsError(where + "unknown section '" + content + "' (known: [acceptance])");
+      in_acceptance = true;
+      continue;
+    }
     const auto equals = content.find('=');
     if (equals == std::string::npos)
       throw OptionsError(where + "expected 'key = value', got '" + content + "'");
     const std::string key = trim(content.substr(0, equals));
     const std::string value = trim(content.substr(equals + 1));
     if (key == "config") throw OptionsError(where + "'config' cannot be set in a config file");
+    if (in_acceptance) {
+      try {
+        report::set_acceptance_limit(options.acceptance, key, value);
+      } catch (const report::AcceptanceError& error) {
+        throw OptionsError(where + error.what());
+      }
+      continue;
+    }
     apply(options, key, value, where);
   }
 }
@@ -207,7 +222,8 @@ them over HTTP (see README.md, "Running magcald").
   --reconnect-max SECONDS      cap of the reopen backoff after an unplug (default 2)
   --stale-after SECONDS        no frame for this long marks the device stale (default 2)
   --log-level L                error, warning, notice, info, debug (default info)
-  --config FILE                key = value lines with the names above (flags override the file)
+  --config FILE                key = value lines with the names above (flags override the file);
+                               an [acceptance] section holds the pass/fail limits of /fit and /verify
   --help, --version
 )";
 }

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "magcal/protocol/decoder.hpp"
+#include "magcal/report/acceptance.hpp"
 
 namespace magcal::daemon {
 
@@ -27,6 +28,9 @@ struct Options {
   std::chrono::milliseconds reconnect_max{2000};  // cap of the reopen backoff
   std::chrono::milliseconds stale_after{2000};    // no frame for this long -> device stale
   std::optional<std::string> config_file;
+  // The config file's [acceptance] section: limits every /fit and /verify is judged by (a
+  // request's "acceptance" overrides them key by key).
+  report::AcceptanceLimits acceptance;
   bool show_help = false;
   bool show_version = false;
 };
@@ -40,7 +44,8 @@ class OptionsError : public std::runtime_error {
 // Parses argv (and the --config file it names, applied first). Throws OptionsError.
 Options parse_options(const std::vector<std::string>& args);
 
-// Applies the config file's `key = value` lines ('#' starts a comment) to `options`.
+// Applies the config file's `key = value` lines ('#' starts a comment) to `options`; after an
+// `[acceptance]` line the keys are acceptance limits (report/acceptance.hpp).
 // Throws OptionsError naming "file:line" for an unknown key or a bad value.
 void apply_config_file(const std::string& path, Options& options);
 

@@ -432,6 +432,24 @@ std::uint64_t SessionStore::store_result(const std::string& session_id, const js
   return seq;
 }
 
+bool SessionStore::store_verification(const std::string& session_id, const json& verification) {
+  std::lock_guard lock(mutex_);
+  Session* s = find_locked(session_id);
+  if (s == nullptr) return false;
+  if (auto error = storage::make_directory(s->directory)) {
+    storage_failed_locked(*error);
+    return false;
+  }
+  const json file = {{"verified_at", utc_iso8601(SystemClock::now())},
+                     {"verification", verification}};
+  if (auto error =
+          storage::write_file_atomic(s->directory / "verification.json", file.dump(2) + "\n")) {
+    storage_failed_locked(*error);
+    return false;
+  }
+  return true;
+}
+
 std::string SessionStore::state() {
   std::lock_guard lock(mutex_);
   const Session* s = current_locked();

@@ -7,6 +7,7 @@
 //   sessions/<id>/session.json   the session object plus its limits (replaced atomically)
 //   sessions/<id>/samples.csv    "x,y,z" header, one sample a line, appended, fdatasync'd <= 0.5 s
 //   sessions/<id>/result.json    that session's latest fit {result_seq, fitted_at, result}
+//   sessions/<id>/verification.json  its latest verification (POST /verify) against a calibration
 //   latest_result.json           the newest fit of any session {session_id, ..., result}
 // Damaged files are renamed "<name>.corrupt-<time>", logged and listed in /status.
 #pragma once
@@ -85,6 +86,10 @@ class SessionStore {
   // Stores a fit of `session_id`'s samples; returns its result_seq (0 if the session is gone).
   std::uint64_t store_result(const std::string& session_id, const nlohmann::json& result,
                              const std::string& verdict);
+
+  // Writes `session_id`'s latest verification (sessions/<id>/verification.json, replaced
+  // atomically). False when the session is gone or the write failed (logged, in /status storage).
+  bool store_verification(const std::string& session_id, const nlohmann::json& verification);
 
   std::string state();                    // "idle", "collecting" or "stopped"
   nlohmann::json current_session_json();  // null when idle

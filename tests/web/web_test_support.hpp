@@ -269,6 +269,11 @@ class RecordingService : public Service {
     maybe_throw();
     return error_reply(422, "UNFITTABLE", "too few samples: 3 < 12");
   }
+  Reply verify(const nlohmann::json& body) override {
+    record({"verify", body, {}, {}});
+    maybe_throw();
+    return error_reply(404, "NO_RESULT", "no calibration to verify");
+  }
   Reply result(const std::optional<std::string>& format) override {
     record({"result", nullptr, {}, format});
     maybe_throw();

@@ -177,6 +177,7 @@ enum class RouteId {
   start,
   stop,
   fit,
+  verify,
   result,
   status,
   samples,
@@ -203,10 +204,11 @@ bool valid_session_id(std::string_view id) {
 }
 
 Route resolve(const std::string& path) {
-  static const std::array<std::pair<std::string_view, RouteId>, 12> exact = {{
+  static const std::array<std::pair<std::string_view, RouteId>, 13> exact = {{
       {"/start", RouteId::start},
       {"/stop", RouteId::stop},
       {"/fit", RouteId::fit},
+      {"/verify", RouteId::verify},
       {"/result", RouteId::result},
       {"/status", RouteId::status},
       {"/samples", RouteId::samples},
@@ -242,7 +244,7 @@ Route resolve(const std::string& path) {
 }
 
 bool is_post_route(RouteId id) {
-  return id == RouteId::start || id == RouteId::stop || id == RouteId::fit;
+  return id == RouteId::start || id == RouteId::stop || id == RouteId::fit || id == RouteId::verify;
 }
 
 const detail::StaticAsset* find_asset(std::string_view name) {
@@ -507,6 +509,9 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
       return;
     case RouteId::fit:
       apply(service.fit(body), res);
+      return;
+    case RouteId::verify:
+      apply(service.verify(body), res);
       return;
     case RouteId::result:
       apply(service.result(format), res);

@@ -35,6 +35,7 @@ class Service {
   virtual Reply start_session(const nlohmann::json& body) = 0;  // POST /start; body null if empty
   virtual Reply stop_session() = 0;                             // POST /stop
   virtual Reply fit(const nlohmann::json& body) = 0;            // POST /fit; body null if empty
+  virtual Reply verify(const nlohmann::json& body) = 0;         // POST /verify; body null if empty
   // GET /result[?format=c|ardupilot|px4]; format nullopt = JSON.
   virtual Reply result(const std::optional<std::string>& format) = 0;
   virtual nlohmann::json status() = 0;               // GET /status, and the payload of /events

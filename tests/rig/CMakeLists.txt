@@ -1,0 +1,15 @@
+# Rig integration: acceptance limits, verification on a second rotation, and both through the
+# real `magcal` and `magcald` binaries (the daemon's built-in simulated bridge).
+add_executable(rig_unit_test acceptance_test.cpp verify_test.cpp)
+target_link_libraries(rig_unit_test PRIVATE magcal_report magcal_fit magcal_sim
+  GTest::gtest_main magcal_warnings)
+gtest_discover_tests(rig_unit_test)
+
+add_executable(rig_e2e_test rig_e2e_test.cpp)
+target_link_libraries(rig_e2e_test PRIVATE magcal_test_support GTest::gtest_main magcal_warnings)
+target_compile_definitions(rig_e2e_test PRIVATE
+  MAGCAL_PATH="$<TARGET_FILE:magcal>"
+  MAGCAL_SIM_PATH="$<TARGET_FILE:magcal-sim>"
+  MAGCAL_TESTDATA_DIR="${PROJECT_SOURCE_DIR}/testdata")
+add_dependencies(rig_e2e_test magcal magcal-sim)
+gtest_discover_tests(rig_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 180)

@@ -1,0 +1,154 @@
+// The acceptance table judged on result JSONs built by hand, so each check's value, limit and
+// pass can be compared with a number worked out here.
+#include <gtest/gtest.h>
+
+#include "magcal/report/acceptance.hpp"
+
+using magcal::report::AcceptanceError;
+using magcal::report::AcceptanceLimits;
+using magcal::report::evaluate_acceptance;
+using nlohmann::json;
+
+namespace {
+
+// A fit result with the fields the checks read (the shape of README.md's result JSON).
+json result(double radius_std, double coverage, const char* verdict = "good",
+            const char* units = "uT") {
+  return {{"units", units},
+          {"calibration",
+           {{"b_stddev", {0.1, -0.4, 0.2}}, {"field_radius", 48.0}, {"target_field", 1.0}}},
+          {"verification",
+           {{"center", {0.03, 0.0, 0.04}}, {"radius", 1.01}, {"radius_std", radius_std}}},
+          {"coverage", {{"fraction", coverage}}},
+          {"quality", {{"verdict", verdict}}}};
+}
+
+const json* check(const json& acceptance, const std::string& name) {
+  for (const json& c : acceptance["checks"])
+    if (c["name"] == name) return &c;
+  return nullptr;
+}
+
+}  // namespace
+
+TEST(Acceptance, NoLimitsPassWithNoChecks) {
+  const json a = evaluate_acceptance(result(0.5, 0.1), AcceptanceLimits{});
+  EXPECT_TRUE(a["pass"]);
+  EXPECT_TRUE(a["checks"].empty());
+}
+
+TEST(Acceptance, EachNumericCheckReadsItsValueAndComparesWithItsLimit) {
+  const AcceptanceLimits limits = magcal::report::parse_acceptance_list(
+      "radius_std_max=0.02,center_max=0.04,radius_min=0.98,radius_max=1.02,coverage_min=0.9,"
+      "b_stddev_max=0.3");
+  const json a = evaluate_acceptance(result(0.015, 0.85), limits);
+  EXPECT_FALSE(a["pass"]);
+  ASSERT_EQ(a["checks"].size(), 6u);
+  EXPECT_EQ((*check(a, "radius_std_max"))["pass"], true);
+  // |(0.03, 0, 0.04)| = 0.05 > 0.04.
+  EXPECT_DOUBLE_EQ((*check(a, "center_max"))["value"].get<double>(), 0.05);
+  EXPECT_EQ((*check(a, "center_max"))["pass"], false);
+  EXPECT_EQ((*check(a, "radius_min"))["pass"], true);
+  EXPECT_EQ((*check(a, "radius_max"))["pass"], true);
+  EXPECT_EQ((*check(a, "coverage_min"))["pass"], false);
+  EXPECT_DOUBLE_EQ((*check(a, "coverage_min"))["limit"].get<double>(), 0.9);
+  // The largest |b_stddev| component is 0.4.
+  EXPECT_DOUBLE_EQ((*check(a, "b_stddev_max"))["value"].get<double>(), 0.4);
+  EXPECT_EQ((*check(a, "b_stddev_max"))["pass"], false);
+}
+
+TEST(Acceptance, FieldInMicroteslaFollowsTheResultUnits) {
+  AcceptanceLimits limits;
+  limits.field_ut_min = 25;
+  limits.field_ut_max = 65;
+  // 48 µT * 1.01 (the samples' sphere against the target) = 48.48 µT.
+  const json ut = evaluate_acceptance(result(0.01, 1, "good", "uT"), limits);
+  EXPECT_TRUE(ut["pass"]);
+  EXPECT_NEAR((*check(ut, "field_ut_min"))["value"].get<double>(), 48.48, 1e-9);
+  // 48 mG = 4.8 µT: below Earth's field.
+  const json mg = evaluate_acceptance(result(0.01, 1, "good", "mG"), limits);
+  EXPECT_FALSE(mg["pass"]);
+  EXPECT_NEAR((*check(mg, "field_ut_min"))["value"].get<double>(), 4.848, 1e-9);
+  // Counts cannot be converted: null, failed, with the reason.
+  const json counts = evaluate_acceptance(result(0.01, 1, "good", "counts"), limits);
+  EXPECT_FALSE(counts["pass"]);
+  EXPECT_TRUE((*check(counts, "field_ut_min"))["value"].is_null());
+  EXPECT_NE((*check(counts, "field_ut_min"))["reason"].get<std::string>().find("counts"),
+            std::string::npos);
+}
+
+TEST(Acceptance, VerdictsAreAllowedByNameAndSkippedForAVerification) {
+  AcceptanceLimits limits;
+  limits.verdicts = std::vector<std::string>{"good", "marginal"};
+  EXPECT_TRUE(evaluate_acceptance(result(0.01, 1, "marginal"), limits)["pass"]);
+  const json poor = evaluate_acceptance(result(0.01, 1, "poor"), limits);
+  EXPECT_FALSE(poor["pass"]);
+  EXPECT_EQ((*check(poor, "verdicts"))["value"], "poor");
+  json verification = result(0.01, 1);
+  verification.erase("quality");
+  const json v = evaluate_acceptance(verification, limits);
+  EXPECT_TRUE(v["pass"]);
+  EXPECT_EQ(check(v, "verdicts"), nullptr);
+}
+
+TEST(Acceptance, AMissingValueFailsWithAReasonNeverANumber) {
+  AcceptanceLimits limits;
+  limits.coverage_min = 0.5;
+  json broken = result(0.01, 1);
+  broken["coverage"].erase("fraction");
+  const json a = evaluate_acceptance(broken, limits);
+  EXPECT_FALSE(a["pass"]);
+  EXPECT_TRUE((*check(a, "coverage_min"))["value"].is_null());
+  EXPECT_TRUE((*check(a, "coverage_min"))["reason"].is_string());
+}
+
+TEST(Acceptance, RequestJsonOverridesKeyByKeyAndNullClears) {
+  AcceptanceLimits base;
+  base.coverage_min = 0.9;
+  base.radius_std_max = 0.02;
+  const AcceptanceLimits merged = magcal::report::merge_acceptance_json(
+      base, json{{"coverage_min", 0.5}, {"radius_std_max", nullptr}, {"verdicts", {"good"}}});
+  EXPECT_EQ(merged.coverage_min, 0.5);
+  EXPECT_FALSE(merged.radius_std_max.has_value());
+  ASSERT_TRUE(merged.verdicts.has_value());
+  EXPECT_EQ(*merged.verdicts, std::vector<std::string>{"good"});
+}
+
+TEST(Acceptance, BadKeysAndValuesAreErrorsThatNameThem) {
+  auto message = [](auto&& call) {
+    try {
+      call();
+    } catch (const AcceptanceError& error) {
+      return std::string(error.what());
+    }
+    return std::string("(no error)");
+  };
+  EXPECT_NE(message([] { magcal::report::parse_acceptance_list("coverage=0.9"); }).find("coverage"),
+            std::string::npos);
+  EXPECT_NE(
+      message([] { magcal::report::parse_acceptance_list("coverage_min=lots"); }).find("lots"),
+      std::string::npos);
+  EXPECT_NE(message([] { magcal::report::parse_acceptance_list("verdicts=great"); }).find("great"),
+            std::string::npos);
+  EXPECT_NE(message([] { magcal::report::parse_acceptance_list("radius_min=-1"); }).find("-1"),
+            std::string::npos);
+  EXPECT_NE(message([] {
+              magcal::report::merge_acceptance_json({}, json{{"coverage_min", "high"}});
+            }).find("coverage_min"),
+            std::string::npos);
+  EXPECT_NE(message([] {
+              magcal::report::parse_acceptance_text("[acceptance]\nfoo = 1\n");
+            }).find("line 2"),
+            std::string::npos);
+}
+
+TEST(Acceptance, TextReadsOnlyTheAcceptanceSectionOfADaemonConfig) {
+  const AcceptanceLimits limits = magcal::report::parse_acceptance_text(
+      "device = /dev/ttyUSB0\n# comment\n[acceptance]\ncoverage_min = 0.8  # rig 3\n"
+      "verdicts = good|marginal\n");
+  EXPECT_EQ(limits.coverage_min, 0.8);
+  ASSERT_TRUE(limits.verdicts.has_value());
+  EXPECT_EQ(limits.verdicts->size(), 2u);
+  const json round_trip = magcal::report::acceptance_limits_json(limits);
+  EXPECT_EQ(round_trip["coverage_min"], 0.8);
+}

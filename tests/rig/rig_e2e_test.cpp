@@ -1,0 +1,271 @@
+// Rig integration end to end: the real magcald (its built-in simulated bridge) and the real
+// `magcal` binary. Acceptance is judged on what the simulator's sensor really gives; the limits
+// below are wide enough for any healthy rotation and far from what a cap or heavy noise gives.
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "daemon_harness.hpp"
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using magcal::testing::DaemonConfig;
+using magcal::testing::DaemonProcess;
+using magcal::testing::TempDir;
+using magcal::testing::wait_until;
+using nlohmann::json;
+
+namespace {
+
+// Healthy: a full-sphere rotation with the simulator's 3.6-count noise gives radius_std ~0.015,
+// |center| < 0.01 and coverage > 0.8 (measured; see fit/README.md for the accuracy figures).
+constexpr const char* kRigLimits =
+    "[acceptance]\n"
+    "radius_std_max = 0.04\n"
+    "center_max = 0.05\n"
+    "radius_min = 0.95\n"
+    "radius_max = 1.05\n"
+    "coverage_min = 0.6\n"
+    "verdicts = good|marginal\n";
+
+std::string slurp(const fs::path& path) {
+  std::ifstream in(path);
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+void write_file(const fs::path& path, const std::string& text) {
+  std::ofstream(path) << text;
+}
+
+struct RunResult {
+  int exit_code = -1;
+  std::string out;
+  std::string err;
+};
+
+// Runs a program with stdout and stderr into files (no shell), waiting up to 60 s.
+RunResult run(const std::vector<std::string>& args, const fs::path& scratch) {
+  const fs::path out = scratch / "stdout", err = scratch / "stderr";
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int o = open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    const int e = open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    dup2(o, 1);
+    dup2(e, 2);
+    std::vector<char*> argv;
+    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    execv(argv[0], argv.data());
+    _exit(127);
+  }
+  RunResult result;
+  int status = 0;
+  const bool done = wait_until([&] { return waitpid(pid, &status, WNOHANG) == pid; }, 60s);
+  if (!done) {
+    kill(pid, SIGKILL);
+    waitpid(pid, &status, 0);
+  }
+  result.exit_code = done && WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  result.out = slurp(out);
+  result.err = slurp(err);
+  return result;
+}
+
+std::unique_ptr<DaemonProcess> rig_daemon(const std::string& device, const fs::path& config,
+                                          fs::path state_dir = {}) {
+  DaemonConfig c;
+  c.args = {"--device", device, "--config", config.string()};
+  c.state_dir = std::move(state_dir);
+  auto daemon = std::make_unique<DaemonProcess>(c);
+  daemon->start();
+  EXPECT_TRUE(daemon->wait_healthy()) << daemon->log_text();
+  return daemon;
+}
+
+// Starts a session of `samples` samples and waits until it has stopped by itself.
+std::string collect(DaemonProcess& daemon, int samples) {
+  const auto started = daemon.post("/start", R"({"max_samples": )" + std::to_string(samples) + "}");
+  EXPECT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json().value("id", std::string());
+  EXPECT_TRUE(wait_until([&] { return daemon.status().value("state", "") == "stopped"; }, 90s))
+      << daemon.log_text();
+  return id;
+}
+
+std::vector<std::string> failing_checks(const json& acceptance) {
+  std::vector<std::string> names;
+  for (const json& c : acceptance["checks"])
+    if (!c["pass"].get<bool>()) names.push_back(c["name"]);
+  return names;
+}
+
+bool names(const std::vector<std::string>& list, const std::string& name) {
+  return std::find(list.begin(), list.end(), name) != list.end();
+}
+
+class Rig : public ::testing::Test {
+ protected:
+  void SetUp() override { write_file(config(), kRigLimits); }
+  fs::path config() const { return dir_.path() / "magcald.conf"; }
+  TempDir dir_{"magcal-rig"};
+};
+
+}  // namespace
+
+TEST_F(Rig, AHealthyRotationPassesTheConfiguredLimitsAndTheResultIsStoredWithIt) {
+  auto daemon = rig_daemon("sim:rate=500,seed=3", config());
+  const std::string id = collect(*daemon, 2000);
+  const auto fitted = daemon->post("/fit");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  const json acceptance = fitted.json()["acceptance"];
+  EXPECT_TRUE(acceptance["pass"]) << acceptance.dump(2);
+  EXPECT_EQ(acceptance["checks"].size(), 6u);  // every limit of the [acceptance] section
+  const auto stored = daemon->get("/sessions/" + id + "/result");
+  EXPECT_EQ(stored.json()["acceptance"], acceptance);
+
+  // A request's limits override the config's, key by key.
+  const auto strict = daemon->post("/fit", R"({"acceptance": {"coverage_min": 1.0}})");
+  ASSERT_EQ(strict.status, 200) << strict.body;
+  EXPECT_FALSE(strict.json()["acceptance"]["pass"]);
+  EXPECT_EQ(failing_checks(strict.json()["acceptance"]), std::vector<std::string>{"coverage_min"});
+  // A bad limit is a 400 naming it, and no fit is stored.
+  const auto bad = daemon->post("/fit", R"({"acceptance": {"coverage": 0.5}})");
+  EXPECT_EQ(bad.status, 400);
+  EXPECT_NE(bad.json()["error"]["message"].get<std::string>().find("coverage"), std::string::npos);
+}
+
+TEST_F(Rig, ASmallCapFailsOnCoverageAndTheCheckIsNamed) {
+  auto daemon = rig_daemon("sim:rate=500,seed=4,cap=35", config());
+  collect(*daemon, 2000);
+  const auto fitted = daemon->post("/fit");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  const json acceptance = fitted.json()["acceptance"];
+  EXPECT_FALSE(acceptance["pass"]);
+  EXPECT_TRUE(names(failing_checks(acceptance), "coverage_min")) << acceptance.dump(2);
+}
+
+TEST_F(Rig, StrongNoiseFailsOnTheSpreadAndTheCheckIsNamed) {
+  // 40 counts of noise on a ~245-count field: a spread of ~16 %.
+  auto daemon = rig_daemon("sim:rate=500,seed=5,noise=40", config());
+  collect(*daemon, 2000);
+  const auto fitted = daemon->post("/fit");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  const json acceptance = fitted.json()["acceptance"];
+  EXPECT_FALSE(acceptance["pass"]);
+  EXPECT_TRUE(names(failing_checks(acceptance), "radius_std_max")) << acceptance.dump(2);
+}
+
+TEST_F(Rig, VerifyPassesWithTheUnitsOwnCalibrationAndFailsWithAnotherUnits) {
+  const fs::path state = dir_.path() / "state";
+  fs::create_directories(state);
+  std::string calibrated, verified;
+  {
+    auto daemon = rig_daemon("sim:rate=500,seed=6", config(), state);
+    EXPECT_EQ(daemon->post("/verify", R"({"calibration": "latest"})").status, 404);
+    calibrated = collect(*daemon, 2000);
+    ASSERT_EQ(daemon->post("/fit").status, 200);
+    verified = collect(*daemon, 2000);  // the second rotation
+    const auto v = daemon->post("/verify", R"({"calibration": ")" + calibrated + R"("})");
+    ASSERT_EQ(v.status, 200) << v.body;
+    const json body = v.json();
+    EXPECT_EQ(body["kind"], "verification");
+    EXPECT_EQ(body["session_id"], verified);
+    EXPECT_EQ(body["calibration_source"]["session_id"], calibrated);
+    EXPECT_TRUE(body["acceptance"]["pass"]) << body.dump(2);
+    EXPECT_LT(body["residuals"]["rms"].get<double>(), 0.04);
+    // "latest" is the same calibration here.
+    EXPECT_EQ(daemon->post("/verify", R"({"calibration": "latest"})")
+                  .json()["calibration_source"]["session_id"],
+              calibrated);
+    // Stored with the session.
+    const json file = json::parse(slurp(state / "sessions" / verified / "verification.json"));
+    EXPECT_EQ(file["verification"]["session_id"], verified);
+    // Bad requests.
+    EXPECT_EQ(daemon->post("/verify").status, 400);
+    EXPECT_EQ(daemon->post("/verify", R"({"calibration": 3})").status, 400);
+    EXPECT_EQ(daemon->post("/verify", R"({"calibration": "nope"})").status, 404);
+    EXPECT_EQ(daemon->post("/verify", R"({"calibration": "latest", "extra": 1})").status, 400);
+  }
+  // Another unit: its hard iron is 60 counts away on x (thesis K_m and b_m otherwise).
+  const fs::path truth = dir_.path() / "other-unit.json";
+  write_file(truth,
+             R"({"K": [[4.08e-3, 2.54e-5, 5.36e-4], [0, 4.04e-3, -1.13e-4], [0, 0, 4.77e-3]],)"
+             R"( "b": [-3.16, -209.61, -38.62]})");
+  auto daemon = rig_daemon("sim:rate=500,seed=7,truth=" + truth.string(), config(), state);
+  collect(*daemon, 2000);
+  const auto v = daemon->post("/verify", R"({"calibration": ")" + calibrated + R"("})");
+  ASSERT_EQ(v.status, 200) << v.body;
+  EXPECT_FALSE(v.json()["acceptance"]["pass"]);
+  EXPECT_TRUE(names(failing_checks(v.json()["acceptance"]), "center_max"))
+      << v.json()["acceptance"].dump(2);
+}
+
+TEST_F(Rig, MagcalFitAcceptExitsZeroOnPassThreeOnFailTwoOnABadLimit) {
+  const std::string capture = std::string(MAGCAL_TESTDATA_DIR) + "/bazhin-ellipsoid/mag_out.txt";
+  const auto pass = run({MAGCAL_PATH, "fit", "--accept", config().string(), capture}, dir_.path());
+  EXPECT_EQ(pass.exit_code, 0) << pass.err;
+  EXPECT_TRUE(json::parse(pass.out)["acceptance"]["pass"]);
+  // The public capture covers 83 % of the sphere.
+  const auto fail = run(
+      {MAGCAL_PATH, "fit", "--accept", "coverage_min=0.95,verdicts=good", capture}, dir_.path());
+  EXPECT_EQ(fail.exit_code, 3);
+  EXPECT_NE(fail.err.find("coverage_min"), std::string::npos) << fail.err;
+  EXPECT_EQ(failing_checks(json::parse(fail.out)["acceptance"]),
+            std::vector<std::string>{"coverage_min"});
+  const auto bad = run({MAGCAL_PATH, "fit", "--accept", "coverage=1", capture}, dir_.path());
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.err.find("coverage"), std::string::npos);
+  const auto missing = run({MAGCAL_PATH, "fit", "--accept", "no-such-file", capture}, dir_.path());
+  EXPECT_EQ(missing.exit_code, 2);
+}
+
+TEST_F(Rig, MagcalVerifyAppliesAStoredCalibrationToASecondRotation) {
+  // Two rotations of one simulated unit, and a third of another (hard iron 60 counts off).
+  const fs::path first = dir_.path() / "first.txt", second = dir_.path() / "second.txt",
+                 other = dir_.path() / "other.txt", truth = dir_.path() / "other.json";
+  write_file(truth,
+             R"({"K": [[4.08e-3, 2.54e-5, 5.36e-4], [0, 4.04e-3, -1.13e-4], [0, 0, 4.77e-3]],)"
+             R"( "b": [-3.16, -209.61, -38.62]})");
+  for (const auto& [path, extra] :
+       {std::pair{first, std::string("--seed=11")}, std::pair{second, std::string("--seed=12")},
+        std::pair{other, "--truth=" + truth.string()}}) {
+    ASSERT_EQ(run({MAGCAL_SIM_PATH, "--rate", "0", "--count", "2000", "--output", "/dev/null",
+                   "--samples-out", path.string(), extra},
+                  dir_.path())
+                  .exit_code,
+              0);
+  }
+  const fs::path result = dir_.path() / "result.json";
+  const auto fitted = run({MAGCAL_PATH, "fit", first.string()}, dir_.path());
+  ASSERT_EQ(fitted.exit_code, 0) << fitted.err;
+  write_file(result, fitted.out);
+
+  const auto good = run({MAGCAL_PATH, "verify", "--calibration", result.string(), "--accept",
+                         config().string(), second.string()},
+                        dir_.path());
+  EXPECT_EQ(good.exit_code, 0) << good.err;
+  EXPECT_TRUE(json::parse(good.out)["acceptance"]["pass"]);
+  const auto wrong = run({MAGCAL_PATH, "verify", "--calibration", result.string(), "--accept",
+                          config().string(), other.string()},
+                         dir_.path());
+  EXPECT_EQ(wrong.exit_code, 3) << wrong.err;
+  EXPECT_NE(wrong.err.find("center_max"), std::string::npos) << wrong.err;
+  // Without limits it is a report, exit 0; a result without a calibration is an input error.
+  EXPECT_EQ(
+      run({MAGCAL_PATH, "verify", "--calibration", result.string(), other.string()}, dir_.path())
+          .exit_code,
+      0);
+  write_file(dir_.path() / "not-a-result.json", R"({"error": {"code": "TOO_FEW_SAMPLES"}})");
+  const auto refused = run({MAGCAL_PATH, "verify", "--calibration",
+                            (dir_.path() / "not-a-result.json").string(), second.string()},
+                           dir_.path());
+  EXPECT_EQ(refused.exit_code, 2);
+  EXPECT_NE(refused.err.find("calibration"), std::string::npos);
+}

@@ -1,0 +1,108 @@
+// verify_calibration against the simulator's truth (the thesis's K_m and b_m): the true
+// calibration applied to a second rotation lands on the unit sphere; a shifted one does not.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "magcal/fit/verify.hpp"
+#include "magcal/report/report.hpp"
+#include "magcal/report/verification.hpp"
+#include "magcal/sim/simulator.hpp"
+
+namespace {
+
+struct Rotation {
+  std::vector<Eigen::Vector3d> samples;
+  Eigen::Matrix3d K;
+  Eigen::Vector3d b;
+};
+
+Rotation simulate(std::uint64_t seed, double noise_counts) {
+  magcal::sim::SimOptions options;
+  options.seed = seed;
+  options.noise_counts = noise_counts;
+  magcal::sim::BridgeSimulator simulator(options);
+  Rotation out;
+  for (int r = 0; r < 3; ++r) {
+    out.b[r] = options.truth.b[r];
+    for (int c = 0; c < 3; ++c) out.K(r, c) = options.truth.K[r][c];
+  }
+  std::vector<std::uint8_t> bytes;
+  for (int i = 0; i < 3000; ++i) {
+    const auto frame = simulator.next_frame(bytes);
+    out.samples.emplace_back(frame.x, frame.y, frame.z);
+  }
+  return out;
+}
+
+}  // namespace
+
+TEST(VerifyCalibration, TheTrueCalibrationPutsASecondRotationOnTheUnitSphere) {
+  const Rotation r = simulate(7, 3.6);
+  const auto outcome = magcal::fit::verify_calibration(r.samples, r.K, r.b, 1.0);
+  ASSERT_TRUE(outcome.ok()) << outcome.refusal->message;
+  const auto& v = *outcome.result;
+  // Noise 3.6 counts against a field of ~1/4.08e-3 = 245 counts: ~1.5 % spread, so 5 % is a
+  // bound a true calibration never reaches and a wrong one (below) far exceeds.
+  EXPECT_NEAR(v.sphere.radius, 1.0, 0.01);
+  EXPECT_LT(v.sphere.center.norm(), 0.01);
+  EXPECT_LT(v.sphere.radius_std, 0.05);
+  EXPECT_LT(v.residuals.rms, 0.05);
+  EXPECT_LE(v.residuals.p95_abs, v.residuals.max_abs);
+  EXPECT_GT(v.coverage.fraction, 0.8);
+  EXPECT_EQ(v.samples, r.samples.size());
+}
+
+TEST(VerifyCalibration, AShiftedOffsetShowsAsACenterOffTheOrigin) {
+  const Rotation r = simulate(8, 3.6);
+  const Eigen::Vector3d wrong_b = r.b + Eigen::Vector3d(60, 0, 0);  // 60 counts ~ 0.24 field
+  const auto outcome = magcal::fit::verify_calibration(r.samples, r.K, wrong_b, 1.0);
+  ASSERT_TRUE(outcome.ok());
+  EXPECT_NEAR(outcome.result->sphere.center.norm(), (r.K * Eigen::Vector3d(60, 0, 0)).norm(), 0.02);
+  EXPECT_GT(outcome.result->residuals.max_abs, 0.15);
+}
+
+TEST(VerifyCalibration, RefusesWhatCannotBeVerified) {
+  const Rotation r = simulate(9, 3.6);
+  EXPECT_EQ(
+      magcal::fit::verify_calibration({r.samples.begin(), r.samples.begin() + 3}, r.K, r.b, 1.0)
+          .refusal->code,
+      "TOO_FEW_SAMPLES");
+  EXPECT_EQ(
+      magcal::fit::verify_calibration(r.samples, Eigen::Matrix3d::Zero(), r.b, 1.0).refusal->code,
+      "BAD_CALIBRATION");
+  Eigen::Matrix3d nan_k = r.K;
+  nan_k(1, 1) = std::nan("");
+  EXPECT_EQ(magcal::fit::verify_calibration(r.samples, nan_k, r.b, 1.0).refusal->code,
+            "BAD_CALIBRATION");
+  std::vector<Eigen::Vector3d> flat;  // all on the plane z = 0 after calibration
+  for (int i = 0; i < 40; ++i) flat.emplace_back(std::cos(i * 0.3), std::sin(i * 0.3), 0.0);
+  EXPECT_EQ(magcal::fit::verify_calibration(flat, Eigen::Matrix3d::Identity(),
+                                            Eigen::Vector3d::Zero(), 1.0)
+                .refusal->code,
+            "DEGENERATE_GEOMETRY");
+}
+
+TEST(VerificationJson, CarriesTheCalibrationUnchangedAndReadsItBack) {
+  const Rotation r = simulate(10, 3.6);
+  nlohmann::json stored = {{"units", "counts"},
+                           {"calibration",
+                            {{"K",
+                              {{r.K(0, 0), r.K(0, 1), r.K(0, 2)},
+                               {r.K(1, 0), r.K(1, 1), r.K(1, 2)},
+                               {r.K(2, 0), r.K(2, 1), r.K(2, 2)}}},
+                             {"b", {r.b[0], r.b[1], r.b[2]}},
+                             {"target_field", 1.0}}}};
+  const auto applied = magcal::report::calibration_from_json(stored);
+  EXPECT_TRUE(applied.K.isApprox(r.K));
+  EXPECT_TRUE(applied.b.isApprox(r.b));
+  const auto outcome = magcal::fit::verify_calibration(r.samples, applied.K, applied.b, 1.0);
+  ASSERT_TRUE(outcome.ok());
+  const nlohmann::json v = magcal::report::verification_to_json(*outcome.result, stored);
+  EXPECT_EQ(v["kind"], "verification");
+  EXPECT_EQ(v["calibration"], stored["calibration"]);
+  EXPECT_EQ(v["units"], "counts");
+  EXPECT_TRUE(v["residuals"]["rms"].is_number());
+  stored["calibration"]["b"][1] = "x";
+  EXPECT_THROW(magcal::report::calibration_from_json(stored), std::invalid_argument);
+}
