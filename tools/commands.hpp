@@ -6,5 +6,6 @@
 namespace magcal::tools {
 int run_fit_command(int argc, char** argv);     // argv[0] == "fit"
 int run_decode_command(int argc, char** argv);  // argv[0] == "decode"
+int run_run_command(int argc, char** argv);     // argv[0] == "run"; the rig client
 int run_verify_command(int argc, char** argv);  // argv[0] == "verify"; 3: fails --accept
 }  // namespace magcal::tools

@@ -12,6 +12,7 @@ void print_usage(std::FILE* out) {
       "commands:\n"
       "  fit      fit a calibration to a file of samples and print the result JSON\n"
       "  decode   decode a bridge capture and print one sample per line\n"
+      "  run      the rig client: collect, fit (and verify) one unit on magcald\n"
       "  verify   apply a stored calibration to a second rotation's samples and judge it\n"
       "\n"
       "`magcal <command> --help` describes a command's options.\n",
@@ -28,6 +29,7 @@ int main(int argc, char** argv) {
   if (std::strcmp(command, "fit") == 0) return magcal::tools::run_fit_command(argc - 1, argv + 1);
   if (std::strcmp(command, "decode") == 0)
     return magcal::tools::run_decode_command(argc - 1, argv + 1);
+  if (std::strcmp(command, "run") == 0) return magcal::tools::run_run_command(argc - 1, argv + 1);
   if (std::strcmp(command, "verify") == 0)
     return magcal::tools::run_verify_command(argc - 1, argv + 1);
   if (std::strcmp(command, "--help") == 0 || std::strcmp(command, "-h") == 0) {

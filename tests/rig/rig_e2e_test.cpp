@@ -3,6 +3,7 @@
 // below are wide enough for any healthy rotation and far from what a cap or heavy noise gives.
 #include <fcntl.h>
 #include <gtest/gtest.h>
+#include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -50,8 +51,8 @@ struct RunResult {
   std::string err;
 };
 
-// Runs a program with stdout and stderr into files (no shell), waiting up to 60 s.
-RunResult run(const std::vector<std::string>& args, const fs::path& scratch) {
+// Starts a program with stdout and stderr into files in `scratch` (no shell).
+pid_t spawn(const std::vector<std::string>& args, const fs::path& scratch) {
   const fs::path out = scratch / "stdout", err = scratch / "stderr";
   const pid_t pid = fork();
   if (pid == 0) {
@@ -65,9 +66,15 @@ RunResult run(const std::vector<std::string>& args, const fs::path& scratch) {
     execv(argv[0], argv.data());
     _exit(127);
   }
+  return pid;
+}
+
+// Waits up to 90 s for a spawned program; kills it after that.
+RunResult finish(pid_t pid, const fs::path& scratch) {
+  const fs::path out = scratch / "stdout", err = scratch / "stderr";
   RunResult result;
   int status = 0;
-  const bool done = wait_until([&] { return waitpid(pid, &status, WNOHANG) == pid; }, 60s);
+  const bool done = wait_until([&] { return waitpid(pid, &status, WNOHANG) == pid; }, 90s);
   if (!done) {
     kill(pid, SIGKILL);
     waitpid(pid, &status, 0);
@@ -76,6 +83,10 @@ RunResult run(const std::vector<std::string>& args, const fs::path& scratch) {
   result.out = slurp(out);
   result.err = slurp(err);
   return result;
+}
+
+RunResult run(const std::vector<std::string>& args, const fs::path& scratch) {
+  return finish(spawn(args, scratch), scratch);
 }
 
 std::unique_ptr<DaemonProcess> rig_daemon(const std::string& device, const fs::path& config,
@@ -268,4 +279,71 @@ TEST_F(Rig, MagcalVerifyAppliesAStoredCalibrationToASecondRotation) {
                            dir_.path());
   EXPECT_EQ(refused.exit_code, 2);
   EXPECT_NE(refused.err.find("calibration"), std::string::npos);
+}
+
+namespace {
+std::vector<std::string> rig_run(const DaemonProcess& daemon, std::vector<std::string> extra) {
+  std::vector<std::string> args = {MAGCAL_PATH, "run", "--daemon",
+                                   "http://127.0.0.1:" + std::to_string(daemon.port())};
+  args.insert(args.end(), extra.begin(), extra.end());
+  return args;
+}
+}  // namespace
+
+TEST_F(Rig, MagcalRunPassesAHealthyUnitVerifiedOnASecondRotationAndWritesTheExport) {
+  auto daemon = rig_daemon("sim:rate=500,seed=21", config());
+  const fs::path exported = dir_.path() / "unit.px4";
+  const auto r =
+      run(rig_run(*daemon, {"--label", "unit 1", "--until-coverage", "0.8", "--timeout", "60",
+                            "--verify", "--export", "px4", "--output", exported.string()}),
+          dir_.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json verification = json::parse(r.out);
+  EXPECT_EQ(verification["kind"], "verification");
+  EXPECT_TRUE(verification["acceptance"]["pass"]);
+  EXPECT_NE(slurp(exported).find("CAL_MAG0_XOFF"), std::string::npos);
+  // Not a terminal: plain progress lines.
+  EXPECT_NE(r.err.find("coverage "), std::string::npos);
+  EXPECT_EQ(r.err.find('\r'), std::string::npos);
+  const json sessions = daemon->get("/sessions").json()["sessions"];
+  ASSERT_EQ(sessions.size(), 2u);
+  EXPECT_EQ(sessions[0]["label"], "unit 1");
+}
+
+TEST_F(Rig, MagcalRunExitsThreeWhenTheUnitFailsAndNamesTheCheck) {
+  auto daemon = rig_daemon("sim:rate=500,seed=22,cap=35", config());
+  // The cap never reaches the coverage asked for: the timeout stops the rotation.
+  const auto r =
+      run(rig_run(*daemon, {"--until-coverage", "0.9", "--timeout", "4", "--quiet"}), dir_.path());
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("coverage_min"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("coverage 0"), std::string::npos);  // --quiet
+  EXPECT_EQ(daemon->status()["state"], "stopped");
+}
+
+TEST_F(Rig, MagcalRunExitsOneWhenTheSamplesCannotBeFittedAndTwoWithoutADaemon) {
+  auto daemon = rig_daemon("sim:rate=2,seed=23", config());
+  const auto r = run(rig_run(*daemon, {"--timeout", "0.5", "--quiet"}), dir_.path());
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("cannot calibrate"), std::string::npos) << r.err;
+  EXPECT_TRUE(json::parse(r.out)["error"]["code"].is_string());
+
+  const auto unreachable =
+      run({MAGCAL_PATH, "run", "--daemon", "http://127.0.0.1:1", "--quiet"}, dir_.path());
+  EXPECT_EQ(unreachable.exit_code, 2);
+  EXPECT_NE(unreachable.err.find("cannot reach"), std::string::npos) << unreachable.err;
+  EXPECT_EQ(run({MAGCAL_PATH, "run"}, dir_.path()).exit_code, 2);
+}
+
+TEST_F(Rig, CtrlCStopsTheSessionCleanly) {
+  auto daemon = rig_daemon("sim:rate=50,seed=24", config());
+  const pid_t pid =
+      spawn(rig_run(*daemon, {"--until-coverage", "1", "--timeout", "600"}), dir_.path());
+  ASSERT_TRUE(wait_until([&] { return daemon->status().value("state", "") == "collecting"; }, 30s));
+  kill(pid, SIGINT);
+  const RunResult r = finish(pid, dir_.path());
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("interrupted"), std::string::npos) << r.err;
+  EXPECT_EQ(daemon->status()["state"], "stopped");
+  EXPECT_EQ(daemon->get("/result").status, 404);  // no fit after an interrupt
 }
