@@ -3,6 +3,7 @@
 #include <cmath>
 #include <sstream>
 
+#include "device_identity.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/fit/verify.hpp"
 #include "magcal/report/report.hpp"
@@ -133,6 +134,7 @@ Reply DaemonService::fit(const json& body) {
   context.units = report::Units::counts;  // as the fit options above: raw register counts
   json result = report::result_to_json(*outcome.result, context);
   if (!limits.empty()) result["acceptance"] = report::evaluate_acceptance(result, limits);
+  result["bridge"] = device_identity_json(identify_device(device_.status().path, "/", "/"));
   store_.store_result(snapshot->session_id, result, fit::to_string(outcome.result->verdict));
   return json_reply(200, std::move(result));
 }
@@ -193,6 +195,7 @@ Reply DaemonService::verify(const json& body) {
   json verification = report::verification_to_json(*outcome.result, *stored);
   verification["session_id"] = snapshot->session_id;
   verification["calibration_source"] = {{"session_id", source_session}};
+  verification["bridge"] = device_identity_json(identify_device(device_.status().path, "/", "/"));
   if (!limits.empty())
     verification["acceptance"] = report::evaluate_acceptance(verification, limits);
   store_.store_verification(snapshot->session_id, verification);

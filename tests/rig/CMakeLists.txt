@@ -13,3 +13,8 @@ target_compile_definitions(rig_e2e_test PRIVATE
   MAGCAL_TESTDATA_DIR="${PROJECT_SOURCE_DIR}/testdata")
 add_dependencies(rig_e2e_test magcal magcal-sim)
 gtest_discover_tests(rig_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 180)
+
+add_executable(rig_device_identity_test device_identity_test.cpp)
+target_link_libraries(rig_device_identity_test PRIVATE magcald_core magcal_test_support
+  GTest::gtest_main magcal_warnings)
+gtest_discover_tests(rig_device_identity_test)

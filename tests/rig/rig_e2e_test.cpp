@@ -138,6 +138,7 @@ TEST_F(Rig, AHealthyRotationPassesTheConfiguredLimitsAndTheResultIsStoredWithIt)
   const json acceptance = fitted.json()["acceptance"];
   EXPECT_TRUE(acceptance["pass"]) << acceptance.dump(2);
   EXPECT_EQ(acceptance["checks"].size(), 6u);  // every limit of the [acceptance] section
+  EXPECT_EQ(fitted.json()["bridge"]["kind"], "sim");  // which bridge, in the result
   const auto stored = daemon->get("/sessions/" + id + "/result");
   EXPECT_EQ(stored.json()["acceptance"], acceptance);
 
