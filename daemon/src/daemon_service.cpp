@@ -133,9 +133,15 @@ Reply DaemonService::fit(const json& body) {
   report::ResultContext context;
   context.units = report::Units::counts;  // as the fit options above: raw register counts
   json result = report::result_to_json(*outcome.result, context);
-  if (!limits.empty()) result["acceptance"] = report::evaluate_acceptance(result, limits);
+  if (!limits.empty()) {
+    result["acceptance"] = report::evaluate_acceptance(result, limits);
+    ++(result["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
+  }
   result["bridge"] = device_identity_json(identify_device(device_.status().path, "/", "/"));
-  store_.store_result(snapshot->session_id, result, fit::to_string(outcome.result->verdict));
+  const std::uint64_t seq =
+      store_.store_result(snapshot->session_id, result, fit::to_string(outcome.result->verdict));
+  if (hook_ != nullptr && seq != 0)
+    hook_->submit(state_dir_ / "sessions" / snapshot->session_id / "result.json");
   return json_reply(200, std::move(result));
 }
 
@@ -154,6 +160,11 @@ std::optional<Reply> DaemonService::request_acceptance(const json& body,
     return error_reply(400, "BAD_REQUEST", error.what());
   }
   return std::nullopt;
+}
+
+void DaemonService::set_result_hook(ResultHook* hook, std::filesystem::path state_dir) {
+  hook_ = hook;
+  state_dir_ = std::move(state_dir);
 }
 
 Reply DaemonService::verify(const json& body) {
@@ -196,8 +207,10 @@ Reply DaemonService::verify(const json& body) {
   verification["session_id"] = snapshot->session_id;
   verification["calibration_source"] = {{"session_id", source_session}};
   verification["bridge"] = device_identity_json(identify_device(device_.status().path, "/", "/"));
-  if (!limits.empty())
+  if (!limits.empty()) {
     verification["acceptance"] = report::evaluate_acceptance(verification, limits);
+    ++(verification["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
+  }
   store_.store_verification(snapshot->session_id, verification);
   return json_reply(200, std::move(verification));
 }
@@ -331,6 +344,21 @@ std::string DaemonService::metrics() {
          "Unterminated last sample lines dropped at start-up.", figures.torn_lines_dropped);
   metric("files_set_aside_total", "counter", "Damaged state files renamed *.corrupt-*.",
          figures.files_set_aside);
+  metric("acceptance_passed_total", "counter", "Fits and verifications that passed their limits.",
+         acceptance_passed_.load());
+  metric("acceptance_failed_total", "counter", "Fits and verifications that failed their limits.",
+         acceptance_failed_.load());
+  if (hook_ != nullptr) {
+    const ResultHookFigures hook = hook_->figures();
+    metric("result_hook_runs_total", "counter", "Runs of the on_result hook.", hook.runs);
+    metric("result_hook_failures_total", "counter",
+           "on_result runs that failed (non-zero exit, signal, timeout, not started).",
+           hook.failures);
+    metric("result_hook_timeouts_total", "counter", "on_result runs killed at the timeout.",
+           hook.timeouts);
+    metric("result_hook_dropped_total", "counter", "Results not handed to a hook far behind.",
+           hook.dropped);
+  }
   metric("uptime_seconds", "gauge", "Seconds since start-up.",
          std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count());
   return out.str();

@@ -3,12 +3,17 @@
 // so the I/O thread never waits for it.
 #pragma once
 
+#include <atomic>
 #include <chrono>
+#include <cstdint>
 #include <string>
 
+#include <filesystem>
 #include "device_reader.hpp"
+
 #include "magcal/report/acceptance.hpp"
 #include "magcal/web/service.hpp"
+#include "result_hook.hpp"
 #include "session_store.hpp"
 
 namespace magcal::daemon {
@@ -34,6 +39,9 @@ class DaemonService final : public web::Service {
 
   // The config's [acceptance] limits; call before the server starts (read by HTTP workers).
   void set_acceptance(report::AcceptanceLimits limits);
+  // The fleet hook handed each stored result file (sessions/<id>/result.json under state_dir);
+  // call before the server starts. The hook must outlive the service.
+  void set_result_hook(ResultHook* hook, std::filesystem::path state_dir);
 
  private:
   // The limits of a request: the config's, overridden by the body's "acceptance" (400 if bad).
@@ -45,6 +53,11 @@ class DaemonService final : public web::Service {
   const bool auth_required_;
   const std::chrono::steady_clock::time_point started_;
   report::AcceptanceLimits acceptance_;
+  ResultHook* hook_ = nullptr;
+  // Judged fits and verifications since start-up, by outcome (/metrics).
+  std::atomic<std::uint64_t> acceptance_passed_{0};
+  std::atomic<std::uint64_t> acceptance_failed_{0};
+  std::filesystem::path state_dir_;
 };
 
 // Reply for a stored result in the requested export format (400 for an unknown format).

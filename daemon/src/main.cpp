@@ -174,8 +174,11 @@ int run(const Options& options) {
   }
   if (sim) sim->start();
 
+  std::optional<ResultHook> hook;  // declared before the service, so it outlives it
+  if (!options.on_result.empty()) hook.emplace(options.on_result, options.on_result_timeout);
   DaemonService service(store, device, token.has_value());
   service.set_acceptance(options.acceptance);
+  if (hook) service.set_result_hook(&*hook, options.state_dir);
   magcal::web::ServerOptions server_options;
   server_options.host = options.listen_host;
   server_options.port = options.listen_port;

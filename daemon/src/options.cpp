@@ -1,5 +1,7 @@
 #include "options.hpp"
 
+#include "result_hook.hpp"
+
 #include <algorithm>
 #include <charconv>
 #include <cmath>
@@ -104,6 +106,9 @@ const std::map<std::string, Setter>& setters() {
       {"reconnect-max",
        [](Options& o, const std::string& v) { o.reconnect_max = parse_seconds(v); }},
       {"stale-after", [](Options& o, const std::string& v) { o.stale_after = parse_seconds(v); }},
+      {"on-result", [](Options& o, const std::string& v) { o.on_result = parse_hook_command(v); }},
+      {"on-result-timeout",
+       [](Options& o, const std::string& v) { o.on_result_timeout = parse_seconds(v); }},
   };
   return table;
 }
@@ -222,6 +227,8 @@ them over HTTP (see README.md, "Running magcald").
   --reconnect-max SECONDS      cap of the reopen backoff after an unplug (default 2)
   --stale-after SECONDS        no frame for this long marks the device stale (default 2)
   --log-level L                error, warning, notice, info, debug (default info)
+  --on-result "PROGRAM ARGS"   run PROGRAM ARGS RESULT_FILE after every fit (no shell; absolute path)
+  --on-result-timeout SECONDS  kill the hook after this long (default 10)
   --config FILE                key = value lines with the names above (flags override the file);
                                an [acceptance] section holds the pass/fail limits of /fit and /verify
   --help, --version

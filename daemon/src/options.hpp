@@ -31,6 +31,9 @@ struct Options {
   // The config file's [acceptance] section: limits every /fit and /verify is judged by (a
   // request's "acceptance" overrides them key by key).
   report::AcceptanceLimits acceptance;
+  // Program (and arguments) run with each stored result file's path; empty = none.
+  std::vector<std::string> on_result;
+  std::chrono::milliseconds on_result_timeout{10000};  // the hook is killed after this
   bool show_help = false;
   bool show_version = false;
 };

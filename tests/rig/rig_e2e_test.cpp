@@ -7,6 +7,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -137,7 +138,7 @@ TEST_F(Rig, AHealthyRotationPassesTheConfiguredLimitsAndTheResultIsStoredWithIt)
   ASSERT_EQ(fitted.status, 200) << fitted.body;
   const json acceptance = fitted.json()["acceptance"];
   EXPECT_TRUE(acceptance["pass"]) << acceptance.dump(2);
-  EXPECT_EQ(acceptance["checks"].size(), 6u);  // every limit of the [acceptance] section
+  EXPECT_EQ(acceptance["checks"].size(), 6u);         // every limit of the [acceptance] section
   EXPECT_EQ(fitted.json()["bridge"]["kind"], "sim");  // which bridge, in the result
   const auto stored = daemon->get("/sessions/" + id + "/result");
   EXPECT_EQ(stored.json()["acceptance"], acceptance);
@@ -147,6 +148,9 @@ TEST_F(Rig, AHealthyRotationPassesTheConfiguredLimitsAndTheResultIsStoredWithIt)
   ASSERT_EQ(strict.status, 200) << strict.body;
   EXPECT_FALSE(strict.json()["acceptance"]["pass"]);
   EXPECT_EQ(failing_checks(strict.json()["acceptance"]), std::vector<std::string>{"coverage_min"});
+  const std::string metrics = daemon->get("/metrics").body;
+  EXPECT_NE(metrics.find("\nmagcal_acceptance_passed_total 1\n"), std::string::npos) << metrics;
+  EXPECT_NE(metrics.find("\nmagcal_acceptance_failed_total 1\n"), std::string::npos);
   // A bad limit is a 400 naming it, and no fit is stored.
   const auto bad = daemon->post("/fit", R"({"acceptance": {"coverage": 0.5}})");
   EXPECT_EQ(bad.status, 400);
@@ -347,4 +351,74 @@ TEST_F(Rig, CtrlCStopsTheSessionCleanly) {
   EXPECT_NE(r.err.find("interrupted"), std::string::npos) << r.err;
   EXPECT_EQ(daemon->status()["state"], "stopped");
   EXPECT_EQ(daemon->get("/result").status, 404);  // no fit after an interrupt
+}
+
+namespace {
+std::uint64_t metric_value(const DaemonProcess& daemon, const std::string& name) {
+  const std::string text = daemon.get("/metrics").body;
+  const auto at = text.find("\n" + name + " ");
+  if (at == std::string::npos) return 0;
+  return std::stoull(text.substr(at + name.size() + 2));
+}
+}  // namespace
+
+TEST_F(Rig, TheHookRunsOncePerResultWithTheResultFile) {
+  const fs::path hook = dir_.path() / "hook.sh", seen = dir_.path() / "seen.txt";
+  write_file(hook, "#!/bin/sh\necho \"$1 $2\" >> " + seen.string() + "\n");
+  fs::permissions(hook, fs::perms::owner_all);
+  DaemonConfig c;
+  c.args = {"--device",        "sim:rate=500,seed=31", "--config",
+            config().string(), "--on-result",          hook.string() + " --station=3"};
+  DaemonProcess daemon(c);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  const std::string id = collect(daemon, 1500);
+  ASSERT_EQ(daemon.post("/fit").status, 200);
+  ASSERT_EQ(daemon.post("/fit").status, 200);
+  ASSERT_TRUE(
+      wait_until([&] { return metric_value(daemon, "magcal_result_hook_runs_total") == 2; }, 30s));
+  ASSERT_TRUE(wait_until(
+      [&] {
+        const std::string text = slurp(seen);
+        return std::count(text.begin(), text.end(), '\n') == 2;
+      },
+      30s));
+  const fs::path result = daemon.state_dir() / "sessions" / id / "result.json";
+  EXPECT_EQ(slurp(seen),
+            "--station=3 " + result.string() + "\n--station=3 " + result.string() + "\n");
+  EXPECT_EQ(metric_value(daemon, "magcal_result_hook_failures_total"), 0u);
+}
+
+TEST_F(Rig, AHangingHookIsKilledAtItsTimeoutWithoutHoldingUpTheDaemon) {
+  const fs::path hook = dir_.path() / "hang.sh";
+  write_file(hook, "#!/bin/sh\nexec sleep 600\n");
+  fs::permissions(hook, fs::perms::owner_all);
+  DaemonConfig c;
+  c.args = {"--device",    "sim:rate=500,seed=32", "--config", config().string(), "--on-result",
+            hook.string(), "--on-result-timeout",  "1"};
+  DaemonProcess daemon(c);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  collect(daemon, 1500);
+  ASSERT_EQ(daemon.post("/fit").status, 200);
+  // While the hook hangs, the daemon keeps answering and collecting.
+  EXPECT_EQ(daemon.get("/status").status, 200);
+  EXPECT_EQ(daemon.post("/start", R"({"max_samples": 100})").status, 201);
+  ASSERT_TRUE(wait_until(
+      [&] { return metric_value(daemon, "magcal_result_hook_timeouts_total") == 1; }, 30s))
+      << daemon.log_text();
+  EXPECT_EQ(metric_value(daemon, "magcal_result_hook_failures_total"), 1u);
+  EXPECT_NE(daemon.log_text().find("killed after"), std::string::npos);
+  EXPECT_TRUE(wait_until([&] { return daemon.status().value("state", "") == "stopped"; }, 30s));
+}
+
+TEST_F(Rig, AHookThatIsNotAnAbsolutePathIsRefusedAtStartUp) {
+  DaemonConfig c;
+  c.args = {"--device", "sim", "--on-result", "push-result.sh"};
+  DaemonProcess daemon(c);
+  daemon.start();
+  const auto status = daemon.wait_exit(30s);
+  ASSERT_TRUE(status.has_value());
+  EXPECT_EQ(WEXITSTATUS(*status), 2);
+  EXPECT_NE(daemon.log_text().find("absolute"), std::string::npos) << daemon.log_text();
 }

@@ -1,0 +1,131 @@
+#include "result_hook.hpp"
+
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+
+#include <cerrno>
+#include <cstring>
+#include <sstream>
+#include <stdexcept>
+
+#include "log.hpp"
+
+extern char** environ;
+
+namespace magcal::daemon {
+namespace {
+
+// Results waiting for the hook; beyond this the hook is far behind and new ones are dropped
+// (counted) rather than held without bound.
+constexpr std::size_t kMaxQueued = 64;
+
+}  // namespace
+
+std::vector<std::string> parse_hook_command(const std::string& text) {
+  std::istringstream in(text);
+  std::vector<std::string> words;
+  for (std::string word; in >> word;) words.push_back(word);
+  if (words.empty()) throw std::invalid_argument("expected a program path and its arguments");
+  if (words.front().empty() || words.front()[0] != '/')
+    throw std::invalid_argument("expected an absolute program path (no shell runs the hook)");
+  return words;
+}
+
+ResultHook::ResultHook(std::vector<std::string> command, std::chrono::milliseconds timeout)
+    : command_(std::move(command)), timeout_(timeout), thread_([this] { worker(); }) {}
+
+ResultHook::~ResultHook() {
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+    queue_.clear();
+  }
+  wake_.notify_all();
+  thread_.join();
+}
+
+void ResultHook::submit(const std::filesystem::path& result_file) {
+  {
+    std::lock_guard lock(mutex_);
+    if (queue_.size() >= kMaxQueued) {
+      ++figures_.dropped;
+      log::warning("on_result: " + std::to_string(kMaxQueued) +
+                   " results already wait for the hook; dropped " + result_file.string());
+      return;
+    }
+    queue_.push_back(result_file);
+  }
+  wake_.notify_one();
+}
+
+ResultHookFigures ResultHook::figures() {
+  std::lock_guard lock(mutex_);
+  return figures_;
+}
+
+void ResultHook::worker() {
+  while (true) {
+    std::filesystem::path next;
+    {
+      std::unique_lock lock(mutex_);
+      wake_.wait(lock, [this] { return stopping_ || !queue_.empty(); });
+      if (queue_.empty()) return;  // stopping
+      next = std::move(queue_.front());
+      queue_.pop_front();
+      ++figures_.runs;
+    }
+    run_once(next);
+  }
+}
+
+void ResultHook::run_once(const std::filesystem::path& result_file) {
+  std::vector<std::string> args = command_;
+  args.push_back(result_file.string());
+  std::vector<char*> argv;
+  for (std::string& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  auto fail = [this](const std::string& message) {
+    log::warning("on_result: " + message);
+    std::lock_guard lock(mutex_);
+    ++figures_.failures;
+  };
+  pid_t pid = -1;
+  if (const int error = posix_spawn(&pid, argv[0], nullptr, nullptr, argv.data(), environ)) {
+    fail("cannot run " + command_.front() + ": " + std::strerror(error));
+    return;
+  }
+  const auto deadline = std::chrono::steady_clock::now() + timeout_;
+  int status = 0;
+  while (true) {
+    const pid_t done = waitpid(pid, &status, WNOHANG);
+    if (done == pid) break;
+    if (done < 0 && errno != EINTR) {
+      fail("lost track of the hook: " + std::string(std::strerror(errno)));
+      return;
+    }
+    if (std::chrono::steady_clock::now() >= deadline) {
+      kill(pid, SIGKILL);
+      waitpid(pid, &status, 0);
+      fail(command_.front() + " killed after " + std::to_string(timeout_.count()) +
+           " ms (on_result_timeout) for " + result_file.string());
+      std::lock_guard lock(mutex_);
+      ++figures_.timeouts;
+      return;
+    }
+    // The hook's own thread: polling every 20 ms costs nothing and needs no SIGCHLD handler,
+    // which would be shared with the rest of the daemon.
+    struct timespec pause = {0, 20'000'000};
+    nanosleep(&pause, nullptr);
+  }
+  if (WIFEXITED(status) && WEXITSTATUS(status) == 0) {
+    log::info("on_result: " + command_.front() + " took " + result_file.string());
+    return;
+  }
+  fail(command_.front() +
+       (WIFEXITED(status) ? " exited with status " + std::to_string(WEXITSTATUS(status))
+                          : " died by signal " + std::to_string(WTERMSIG(status))) +
+       " for " + result_file.string());
+}
+
+}  // namespace magcal::daemon

@@ -1,0 +1,58 @@
+// The fleet hook: after every stored fit, `on_result` (a program and its arguments, no shell)
+// runs with the result file's path appended, so a station can push results to its database or
+// MES. It runs on a thread of its own, one run at a time, killed at its timeout: a slow or
+// hanging hook never holds up collection or an HTTP worker. Failures are logged and counted.
+#pragma once
+
+#include <chrono>
+#include <condition_variable>
+#include <cstddef>
+#include <cstdint>
+#include <deque>
+#include <filesystem>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace magcal::daemon {
+
+struct ResultHookFigures {
+  std::uint64_t runs = 0;      // hook runs started
+  std::uint64_t failures = 0;  // runs that exited non-zero, died by a signal or could not start
+  std::uint64_t timeouts = 0;  // runs killed at the timeout (also counted in failures)
+  std::uint64_t dropped = 0;   // results not handed on because the queue was full
+};
+
+class ResultHook {
+ public:
+  // `command`: the program and its arguments (split on whitespace by the caller's config).
+  ResultHook(std::vector<std::string> command, std::chrono::milliseconds timeout);
+  ~ResultHook();  // finishes (or kills at its timeout) the current run, drops the rest
+  ResultHook(const ResultHook&) = delete;
+  ResultHook& operator=(const ResultHook&) = delete;
+
+  // Queues one run with `result_file` as the last argument; never waits.
+  void submit(const std::filesystem::path& result_file);
+  ResultHookFigures figures();
+
+ private:
+  void worker();
+  void run_once(const std::filesystem::path& result_file);
+
+  const std::vector<std::string> command_;
+  const std::chrono::milliseconds timeout_;
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  std::deque<std::filesystem::path> queue_;
+  bool stopping_ = false;
+  ResultHookFigures figures_;
+  std::thread thread_;
+};
+
+// Splits a config value into a program and its arguments on spaces and tabs (no quoting: the
+// hook is not a shell command line). Throws std::invalid_argument for an empty value or a
+// program that is not an absolute path.
+std::vector<std::string> parse_hook_command(const std::string& text);
+
+}  // namespace magcal::daemon
