@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
 # The whole test suite, as CI runs it: installs what it needs, then
 #   format  - clang-format check of every C/C++ file of ours
-#   release - -Werror build with the strict warning set, every test
+#   release - -Werror build with the strict warning set, every test (the HIL tests included:
+#             the bridge firmware built with avr-gcc, run in simavr)
 #   asan    - the whole suite again under ASan + UBSan, -fno-sanitize-recover=all
 #   fuzz    - each libFuzzer target for MAGCAL_FUZZ_SECONDS on top of its replayed corpus
+#   arm64   - cross-build for arm64, the `arm64`-labelled tests under qemu-user (scripts/arm64-stage.sh)
 # MAGCAL_STAGES="release asan" picks stages (default: all).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
-stages=${MAGCAL_STAGES:-"format release asan fuzz"}
+stages=${MAGCAL_STAGES:-"format release asan fuzz arm64"}
 jobs=${MAGCAL_JOBS:-$(nproc)}
 export MAGCAL_WITH_BROWSER=1
 scripts/install-deps.sh
@@ -32,6 +34,9 @@ if has release; then
   echo "== release: -Werror build and every test"
   build build/ci -DCMAKE_BUILD_TYPE=RelWithDebInfo
   ctest --test-dir build/ci --output-on-failure -j "$jobs" --timeout 600
+  # hil: the build above made the bridge firmware with Debian's avr-gcc (tests/hil) and ctest
+  # ran it in simavr (label hil); the default build's flash/RAM, for the log.
+  make -s -C firmware OUT="$root/build/ci/firmware/default"
 fi
 
 if has asan; then
@@ -54,5 +59,9 @@ if has fuzz; then
     "$target" -max_total_time="${MAGCAL_FUZZ_SECONDS:-45}" -print_final_stats=1 "$work" "$corpus" 2>&1 | tail -n 12
     rm -rf "$work"
   done
+fi
+if has arm64; then
+  echo "== arm64: cross-build, the arm64 subset under qemu-user"
+  scripts/arm64-stage.sh build/arm64
 fi
 echo "== all stages passed: $stages"

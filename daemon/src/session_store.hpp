@@ -1,7 +1,15 @@
 // SessionStore: the sessions of calibration samples, their persistence in the state dir and
 // their results. Thread-safe: the I/O thread adds samples and ticks, HTTP workers start, stop,
-// snapshot and store results. Every public method takes the one mutex, briefly; fits run on a
-// snapshot outside it.
+// snapshot and store results. Two locks:
+//   mutex_        the sessions in memory; every public method takes it briefly and never does
+//                 disk I/O under it (so /status never waits for a disk).
+//   write_mutex_  the disk: sync() takes it, notes under mutex_ what is not on disk yet
+//                 (pending sample lines, session.json versions, results), writes and fsyncs
+//                 outside mutex_, then records the outcome under mutex_. Order: write_mutex_,
+//                 then mutex_; nothing takes write_mutex_ while holding mutex_.
+// Fits and sample copies run on chunk views outside both. What one session is and how its
+// limits, coverage and rate behave is Session (session.hpp, no files); the store adds the
+// writer's bookkeeping to it.
 //
 // State dir layout (--state-dir):
 //   sessions/<id>/session.json   the session object plus its limits (replaced atomically)
@@ -27,6 +35,9 @@
 #include <nlohmann/json.hpp>
 
 #include "magcal/protocol/decoder.hpp"
+#include "sample_chunks.hpp"
+#include "session.hpp"
+#include "storage.hpp"
 
 namespace magcal::daemon {
 
@@ -58,7 +69,12 @@ class SessionStore {
  public:
   using Clock = std::chrono::steady_clock;
 
-  explicit SessionStore(std::filesystem::path state_dir);
+  // A session started without max_samples stops there, stop_reason "max_samples": at ~26 B a
+  // sample in memory, 5 M samples are ~130 MB (7 h at 200 Hz, 28 h at 50 Hz).
+  static constexpr std::uint64_t kDefaultMaxSamples = 5'000'000;
+
+  explicit SessionStore(std::filesystem::path state_dir,
+                        std::uint64_t default_max_samples = kDefaultMaxSamples);
   ~SessionStore();
   SessionStore(const SessionStore&) = delete;
   SessionStore& operator=(const SessionStore&) = delete;
@@ -75,6 +91,8 @@ class SessionStore {
   void tick(Clock::time_point now);
   // Writes everything pending (shutdown).
   void flush();
+  // Writes to disk what memory holds and the disk does not yet; see the locks above.
+  void sync();
 
   // --- HTTP workers ---
   // The new session object, or nullopt when one is already collecting.
@@ -83,6 +101,9 @@ class SessionStore {
   std::optional<nlohmann::json> stop();
   // The samples of the current (collecting, else latest) session; nullopt when there is none.
   std::optional<FitSnapshot> snapshot();
+  // Its samples [from, to) (clamped to what it holds). Holds the lock only to take the chunk
+  // pointers; the copy is made after, so a long copy does not block the I/O thread or /status.
+  std::optional<FitSnapshot> copy_samples(std::size_t from, std::size_t to);
   // Stores a fit of `session_id`'s samples; returns its result_seq (0 if the session is gone).
   std::uint64_t store_result(const std::string& session_id, const nlohmann::json& result,
                              const std::string& verdict);
@@ -99,28 +120,39 @@ class SessionStore {
   std::optional<nlohmann::json> session_result(const std::string& id);  // the result JSON
   nlohmann::json latest_result_summary();  // /status latest_result, null before any fit
   nlohmann::json storage_json();           // /status storage
+  // /status's store part, {state, session, storage, latest_result}, from one look at the store
+  // (one lock), so `state` and `session.state` always agree.
+  nlohmann::json status_json();
   StoreFigures figures();
 
  private:
-  struct Session;
-  Session* current_locked();
-  Session* find_locked(const std::string& id);
-  void stop_locked(Session& session, const std::string& reason);
-  nlohmann::json session_object_locked(const Session& session) const;
-  void persist_session_locked(Session& session);
-  void ensure_files_locked(Session& session);
-  void flush_locked(Session& session);
-  void refresh_coverage_locked(Session& session);
+  struct Stored;
+  // `name` in the session's directory (name "" for the directory itself).
+  storage::StatePath in_state_dir(const Stored& session, const std::string& name) const;
+  Stored* current_locked();
+  Stored* find_locked(const std::string& id);
+  void stop_locked(Stored& session, const std::string& reason);
+  nlohmann::json storage_json_locked() const;
+  nlohmann::json latest_result_summary_locked() const;
+  std::string state_locked() const;
+  // Marks the session's session.json as out of date (sync() writes it).
+  static void changed_locked(Stored& session);
+  void tick_locked(Clock::time_point now);
+  void load_locked();
+  std::optional<nlohmann::json> start_locked(const StartRequest& request);
+  std::uint64_t store_result_locked(const std::string& session_id, const nlohmann::json& result,
+                                    const std::string& verdict);
+  void add_samples_locked(Stored& session, const std::vector<protocol::Sample>& samples,
+                          Clock::time_point now);
   void storage_failed_locked(const std::string& message);
   void storage_succeeded_locked();
   void load_session_locked(const std::filesystem::path& directory);
-  // Writes result.json (and latest_result.json if it is the newest fit); false on a failure.
-  bool write_result_files_locked(Session& session, const nlohmann::json& session_file);
-  void retry_unsaved_results_locked();
 
   const std::filesystem::path state_dir_;
+  const std::uint64_t default_max_samples_;
+  std::mutex write_mutex_;  // held by sync() while it writes; see the header comment
   std::mutex mutex_;
-  std::vector<std::unique_ptr<Session>> sessions_;  // oldest first
+  std::vector<std::unique_ptr<Stored>> sessions_;  // oldest first
   std::uint64_t next_session_number_ = 1;
   std::uint64_t result_seq_ = 0;
   std::uint64_t samples_total_ = 0;

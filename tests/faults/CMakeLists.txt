@@ -2,6 +2,9 @@
 # driven over real HTTP (tests/support's harness). Each gtest runs as its own ctest test, so in
 # its own process (the storage tests unshare a private mount namespace).
 set_property(DIRECTORY PROPERTY LABELS faults)  # every test of this directory
+# Not in the arm64 subset: these bound the daemon's RSS (under qemu-user that is the emulator's,
+# translation cache included) and race device events against the daemon's housekeeping ticks,
+# windows that emulation stretches by an unknown factor.
 
 function(magcal_fault_test target)
   add_executable(${target} ${ARGN})
@@ -11,9 +14,19 @@ endfunction()
 
 # A few seconds each.
 magcal_fault_test(magcal_fault_tests
-  device_faults_test.cpp corrupt_state_test.cpp storage_faults_test.cpp)
+  device_faults_test.cpp corrupt_state_test.cpp storage_faults_test.cpp
+  hostile_state_test.cpp)
 gtest_discover_tests(magcal_fault_tests DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 # 100 replugs and 20 kill -9 rounds: 15-60 s each.
 magcal_fault_test(magcal_fault_slow_tests replug_test.cpp kill9_test.cpp)
 gtest_discover_tests(magcal_fault_slow_tests DISCOVERY_TIMEOUT 30
   PROPERTIES LABELS slow TIMEOUT 300)
+
+# Permission faults: only an unprivileged user gets EACCES, so the whole binary runs as nobody
+# (CI runs as root). One ctest test; the gtest filter lists each case in the output.
+magcal_fault_test(magcal_unprivileged_tests unprivileged_test.cpp)
+find_program(SETPRIV setpriv REQUIRED)
+add_test(NAME unprivileged_state_dir
+  COMMAND ${SETPRIV} --reuid=65534 --regid=65534 --clear-groups
+          $<TARGET_FILE:magcal_unprivileged_tests>)
+set_tests_properties(unprivileged_state_dir PROPERTIES TIMEOUT 180 ENVIRONMENT "TMPDIR=/tmp")
