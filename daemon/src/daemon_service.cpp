@@ -3,8 +3,11 @@
 #include <cmath>
 #include <sstream>
 
+#include "device_identity.hpp"
 #include "magcal/fit/fit.hpp"
+#include "magcal/fit/verify.hpp"
 #include "magcal/report/report.hpp"
+#include "magcal/report/verification.hpp"
 #include "storage.hpp"
 
 namespace magcal::daemon {
@@ -109,7 +112,7 @@ Reply DaemonService::fit(const json& body) {
   options.units = stored_units;
   if (!body.is_null()) {
     if (!body.is_object()) return error_reply(400, "BAD_REQUEST", "the body must be a JSON object");
-    if (auto error = unknown_key(body, {"model", "form", "field", "units"})) return *error;
+    if (auto error = unknown_key(body, {"model", "form", "field", "units", "acceptance"})) return *error;
     if (body.contains("units") && !body["units"].is_null()) {
       const auto units =
           body["units"].is_string() ? parse_unit(body["units"].get<std::string>()) : std::nullopt;
@@ -145,6 +148,8 @@ Reply DaemonService::fit(const json& body) {
       options.field = body["field"].get<double>();
     }
   }
+  report::AcceptanceLimits limits;
+  if (auto error = request_acceptance(body, limits)) return *error;
   auto snapshot = store_.snapshot();
   if (!snapshot)
     return error_reply(409, "NO_SESSION", "there is no session to fit; POST /start first");
@@ -158,8 +163,86 @@ Reply DaemonService::fit(const json& body) {
   context.units = options.units;
   context.chip = protocol::to_string(device_.sample_chip());
   json result = report::result_to_json(*outcome.result, context);
-  store_.store_result(snapshot->session_id, result, fit::to_string(outcome.result->verdict));
+  if (!limits.empty()) {
+    result["acceptance"] = report::evaluate_acceptance(result, limits);
+    ++(result["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
+  }
+  result["bridge"] = device_identity_json(identify_device(device_.status().path, "/", "/"));
+  const std::uint64_t seq =
+      store_.store_result(snapshot->session_id, result, fit::to_string(outcome.result->verdict));
+  if (hook_ != nullptr && seq != 0)
+    hook_->submit(state_dir_ / "sessions" / snapshot->session_id / "result.json");
   return json_reply(200, std::move(result));
+}
+
+void DaemonService::set_acceptance(report::AcceptanceLimits limits) {
+  acceptance_ = std::move(limits);
+}
+
+std::optional<Reply> DaemonService::request_acceptance(const json& body,
+                                                       report::AcceptanceLimits& limits) const {
+  limits = acceptance_;
+  if (!body.is_object() || !body.contains("acceptance") || body["acceptance"].is_null())
+    return std::nullopt;
+  try {
+    limits = report::merge_acceptance_json(acceptance_, body["acceptance"]);
+  } catch (const report::AcceptanceError& error) {
+    return error_reply(400, "BAD_REQUEST", error.what());
+  }
+  return std::nullopt;
+}
+
+void DaemonService::set_result_hook(ResultHook* hook, std::filesystem::path state_dir) {
+  hook_ = hook;
+  state_dir_ = std::move(state_dir);
+}
+
+Reply DaemonService::verify(const json& body) {
+  if (!body.is_object())
+    return error_reply(400, "BAD_REQUEST",
+                       R"(the body must be a JSON object, e.g. {"calibration": "latest"})");
+  if (auto error = unknown_key(body, {"calibration", "acceptance"})) return *error;
+  if (!body.contains("calibration") || !body["calibration"].is_string())
+    return error_reply(400, "BAD_REQUEST",
+                       "calibration must be a session id or \"latest\" (the newest fit)");
+  report::AcceptanceLimits limits;
+  if (auto error = request_acceptance(body, limits)) return *error;
+  const std::string source = body["calibration"].get<std::string>();
+  std::optional<json> stored;
+  std::string source_session = source;
+  if (source == "latest") {
+    stored = store_.latest_result();
+    const json summary = store_.latest_result_summary();
+    if (summary.is_object()) source_session = summary.value("session_id", std::string());
+  } else {
+    stored = store_.session_result(source);
+  }
+  if (!stored)
+    return error_reply(404, "NO_RESULT",
+                       source == "latest" ? std::string("no fit yet; POST /fit first")
+                                          : "session '" + source + "' has no fit (or is unknown)");
+  report::AppliedCalibration calibration;
+  try {
+    calibration = report::calibration_from_json(*stored);
+  } catch (const std::invalid_argument& error) {
+    return error_reply(422, "BAD_CALIBRATION", error.what());
+  }
+  auto snapshot = store_.snapshot();
+  if (!snapshot)
+    return error_reply(409, "NO_SESSION", "there is no session to verify; POST /start first");
+  const fit::VerificationOutcome outcome = fit::verify_calibration(
+      snapshot->samples, calibration.K, calibration.b, calibration.target_field);
+  if (!outcome.ok()) return json_reply(422, report::verification_refusal_to_json(*outcome.refusal));
+  json verification = report::verification_to_json(*outcome.result, *stored);
+  verification["session_id"] = snapshot->session_id;
+  verification["calibration_source"] = {{"session_id", source_session}};
+  verification["bridge"] = device_identity_json(identify_device(device_.status().path, "/", "/"));
+  if (!limits.empty()) {
+    verification["acceptance"] = report::evaluate_acceptance(verification, limits);
+    ++(verification["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
+  }
+  store_.store_verification(snapshot->session_id, verification);
+  return json_reply(200, std::move(verification));
 }
 
 Reply export_reply(const json& result, const std::optional<std::string>& format,
@@ -336,6 +419,21 @@ std::string DaemonService::metrics() {
          "Unterminated last sample lines dropped at start-up.", figures.torn_lines_dropped);
   metric("files_set_aside_total", "counter", "Damaged state files renamed *.corrupt-*.",
          figures.files_set_aside);
+  metric("acceptance_passed_total", "counter", "Fits and verifications that passed their limits.",
+         acceptance_passed_.load());
+  metric("acceptance_failed_total", "counter", "Fits and verifications that failed their limits.",
+         acceptance_failed_.load());
+  if (hook_ != nullptr) {
+    const ResultHookFigures hook = hook_->figures();
+    metric("result_hook_runs_total", "counter", "Runs of the on_result hook.", hook.runs);
+    metric("result_hook_failures_total", "counter",
+           "on_result runs that failed (non-zero exit, signal, timeout, not started).",
+           hook.failures);
+    metric("result_hook_timeouts_total", "counter", "on_result runs killed at the timeout.",
+           hook.timeouts);
+    metric("result_hook_dropped_total", "counter", "Results not handed to a hook far behind.",
+           hook.dropped);
+  }
   metric("uptime_seconds", "gauge", "Seconds since start-up.",
          std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count());
   return out.str();

@@ -1,5 +1,7 @@
 #include "options.hpp"
 
+#include "result_hook.hpp"
+
 #include <algorithm>
 #include <charconv>
 #include <cmath>
@@ -118,6 +120,9 @@ const std::map<std::string, Setter>& setters() {
       {"reconnect-max",
        [](Options& o, const std::string& v) { o.reconnect_max = parse_seconds(v); }},
       {"stale-after", [](Options& o, const std::string& v) { o.stale_after = parse_seconds(v); }},
+      {"on-result", [](Options& o, const std::string& v) { o.on_result = parse_hook_command(v); }},
+      {"on-result-timeout",
+       [](Options& o, const std::string& v) { o.on_result_timeout = parse_seconds(v); }},
   };
   return table;
 }
@@ -146,17 +151,32 @@ void apply_config_file(const std::string& path, Options& options) {
   std::ifstream in(path);
   if (!in) throw OptionsError("cannot read config file '" + path + "'");
   std::string line;
+  bool in_acceptance = false;  // after an [acceptance] line
   for (int number = 1; std::getline(in, line); ++number) {
     const std::string where = path + ":" + std::to_string(number) + ": ";
     const auto hash = line.find('#');
     const std::string content = trim(hash == std::string::npos ? line : line.substr(0, hash));
     if (content.empty()) continue;
+    if (content.front() == '[') {
+      if (content != "[acceptance]")
+        throw OptionsError(where + "unknown section '" + content + "' (known: [acceptance])");
+      in_acceptance = true;
+      continue;
+    }
     const auto equals = content.find('=');
     if (equals == std::string::npos)
       throw OptionsError(where + "expected 'key = value', got '" + content + "'");
     const std::string key = trim(content.substr(0, equals));
     const std::string value = trim(content.substr(equals + 1));
     if (key == "config") throw OptionsError(where + "'config' cannot be set in a config file");
+    if (in_acceptance) {
+      try {
+        report::set_acceptance_limit(options.acceptance, key, value);
+      } catch (const report::AcceptanceError& error) {
+        throw OptionsError(where + error.what());
+      }
+      continue;
+    }
     apply(options, key, value, where);
   }
 }
@@ -224,7 +244,10 @@ them over HTTP (see README.md, "Running magcald").
   --reconnect-max SECONDS      cap of the reopen backoff after an unplug (default 2)
   --stale-after SECONDS        no frame for this long marks the device stale (default 2)
   --log-level L                error, warning, notice, info, debug (default info)
-  --config FILE                key = value lines with the names above (flags override the file)
+  --on-result "PROGRAM ARGS"   run PROGRAM ARGS RESULT_FILE after every fit (no shell; absolute path)
+  --on-result-timeout SECONDS  kill the hook after this long (default 10)
+  --config FILE                key = value lines with the names above (flags override the file);
+                               an [acceptance] section holds the pass/fail limits of /fit and /verify
   --help, --version
 )";
 }
