@@ -1,8 +1,20 @@
 # magcal_web: the HTTP layer (cpp-httplib only here). See web/include/magcal/web/service.hpp and
-# web/API.md. cpp-httplib 0.11.4 is a compiled library; its pkg-config cflags (OpenSSL/zlib/brotli
+# web/API.md. cpp-httplib 0.11.x is a compiled library; its pkg-config cflags (OpenSSL/zlib/brotli
 # support macros) must reach every file that includes httplib.h, so they come with the target.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+# src/httplib_internals.hpp reaches protected members of httplib::Server whose shape changed after
+# 0.11.x; only the versions it was tested with are accepted, so an upgrade fails here, not deep
+# in a compile error.
+set(MAGCAL_HTTPLIB_TESTED_MIN 0.11.4)  # Debian 12
+set(MAGCAL_HTTPLIB_TESTED_BELOW 0.12)
+if(HTTPLIB_VERSION VERSION_LESS MAGCAL_HTTPLIB_TESTED_MIN
+   OR NOT HTTPLIB_VERSION VERSION_LESS MAGCAL_HTTPLIB_TESTED_BELOW)
+  message(FATAL_ERROR
+    "cpp-httplib ${HTTPLIB_VERSION} found; magcal_web is tested with "
+    ">= ${MAGCAL_HTTPLIB_TESTED_MIN} and < ${MAGCAL_HTTPLIB_TESTED_BELOW}. It uses httplib "
+    "internals (web/src/httplib_internals.hpp): port that file, then widen this range.")
+endif()
 
 # The page: every file in web/static/ becomes a byte array in static_assets.cpp. The glob is
 # re-checked at each build (CONFIGURE_DEPENDS), so a new file is picked up; an edited one re-runs

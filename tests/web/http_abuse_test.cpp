@@ -318,9 +318,21 @@ double cpu_seconds() {
          static_cast<double>(usage.ru_utime.tv_usec + usage.ru_stime.tv_usec) / 1e6;
 }
 
+// UBSan's vptr check, the first time it meets an object's (vtable, type) pair, tests that the
+// vtable is readable by writing it into a pipe(): with no two descriptors free it reports a valid
+// object as "object has invalid vptr" (reproduced with a 20-line program under a tight ulimit -n).
+// So while this test holds the process out of descriptors, no connection may end: the first one
+// (the /health below) is waited for until the server has destroyed it, and the clients are
+// closed only once descriptors are back.
 TEST_F(HttpAbuseTest, OutOfDescriptorsDoesNotSpinAndRecovers) {
   RunningServer server(service, {});
-  ASSERT_EQ(http(server.port(), "GET", "/health").status, 200);
+  {
+    RawConnection first(server.port());
+    first.send(request_text("GET", "/health"));
+    ASSERT_EQ(first.read_reply().status, 200);
+    // EOF comes only after the server has destroyed its side of the connection.
+    ASSERT_TRUE(first.closed_by_server(10'000ms));
+  }
   rlimit original{};
   ASSERT_EQ(::getrlimit(RLIMIT_NOFILE, &original), 0);
   std::size_t open_fds = 0;
@@ -340,8 +352,10 @@ TEST_F(HttpAbuseTest, OutOfDescriptorsDoesNotSpinAndRecovers) {
   const double cpu_before = cpu_seconds();
   std::this_thread::sleep_for(1000ms);
   const double cpu_used = cpu_seconds() - cpu_before;
-  clients.clear();
+  // Descriptors back before the clients go: a client's close lets the server close its end,
+  // and that destructor must not run (sanitized) while the process is still out of descriptors.
   ASSERT_EQ(::setrlimit(RLIMIT_NOFILE, &original), 0);
+  clients.clear();
   std::printf("[ measured ] out of descriptors for 1 s with connections pending: %.3f s CPU\n",
               cpu_used);
   EXPECT_LT(cpu_used, 0.1) << "the accept loop spins when out of descriptors";

@@ -30,18 +30,22 @@ int poll_timeout_ms(Clock::time_point until) {
   return static_cast<int>(std::min<long long>(left.count(), 60'000));
 }
 
-bool wait_writable(int fd, std::chrono::milliseconds timeout) {
-  pollfd p{fd, POLLOUT, 0};
+// Waits until `fd` takes more bytes. With a stop_fd, gives up as soon as the server stops: a
+// client that does not read must not hold stop() for a write timeout.
+bool wait_writable(int fd, std::chrono::milliseconds timeout, int stop_fd = -1) {
+  pollfd p[2] = {{fd, POLLOUT, 0}, {stop_fd, POLLIN, 0}};  // poll() skips a negative fd
   for (;;) {
-    const int r = ::poll(&p, 1, static_cast<int>(timeout.count()));
+    const int r = ::poll(p, 2, static_cast<int>(timeout.count()));
     if (r < 0 && errno == EINTR) continue;
-    return r > 0 && (p.revents & (POLLERR | POLLHUP | POLLNVAL)) == 0;
+    return r > 0 && (p[0].revents & POLLOUT) != 0 &&
+           (p[0].revents & (POLLERR | POLLHUP | POLLNVAL)) == 0;
   }
 }
 
-// Writes all of `data`, or gives up when one wait exceeds `timeout` or `deadline` passes.
+// Writes all of `data`, or gives up when one wait exceeds `timeout`, `deadline` passes or (with a
+// stop_fd) the server stops while the peer is not reading.
 bool send_all(int fd, const char* data, std::size_t size, std::chrono::milliseconds timeout,
-              Clock::time_point deadline = Clock::time_point::max()) {
+              Clock::time_point deadline = Clock::time_point::max(), int stop_fd = -1) {
   std::size_t sent = 0;
   while (sent < size) {
     const ssize_t n = ::send(fd, data + sent, size - sent, MSG_NOSIGNAL);
@@ -53,7 +57,9 @@ bool send_all(int fd, const char* data, std::size_t size, std::chrono::milliseco
       const auto now = Clock::now();
       if (now >= deadline) return false;
       const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - now);
-      if (!wait_writable(fd, std::min(timeout, left + std::chrono::milliseconds(1)))) return false;
+      if (!wait_writable(fd, std::min(timeout, left + std::chrono::milliseconds(1)), stop_fd)) {
+        return false;
+      }
     } else {
       return false;
     }
@@ -241,7 +247,7 @@ ssize_t ConnectionStream::write(const char* ptr, size_t size) {
     reply_deadline_ = Clock::now() + limits_.reply_timeout;
   }
   const auto deadline = unbounded_reply_ ? Clock::time_point::max() : *reply_deadline_;
-  if (!send_all(fd_, ptr, size, limits_.write_timeout, deadline)) {
+  if (!send_all(fd_, ptr, size, limits_.write_timeout, deadline, stop_fd_)) {
     write_failed_ = true;
     return -1;
   }
@@ -331,8 +337,7 @@ int ConnectionServer::bind_listener(const std::string& host, int port) {
     throw std::runtime_error("cannot listen on " + host + ":" + service + ": " + last_error);
   }
   set_nonblocking(listen_fd_);
-  // httplib's chunked writer (used by /events) runs while svr_sock_ is valid.
-  svr_sock_ = listen_fd_;
+  chunked_replies_may_run(listen_fd_);  // /events
   sockaddr_storage addr{};
   socklen_t len = sizeof addr;
   ::getsockname(listen_fd_, reinterpret_cast<sockaddr*>(&addr), &len);
@@ -348,7 +353,7 @@ void ConnectionServer::wake() {
 
 void ConnectionServer::request_stop() {
   if (stopping_.exchange(true)) return;
-  svr_sock_ = INVALID_SOCKET;  // ends httplib's chunked content loops
+  end_chunked_replies();
   const std::uint64_t one = 1;
   [[maybe_unused]] const ssize_t n = ::write(stop_fd_, &one, sizeof one);
   wake();
@@ -378,8 +383,11 @@ void ConnectionServer::close_connection(std::unique_ptr<Connection> conn, bool l
       drained += static_cast<std::size_t>(n);
     }
   }
-  ::close(fd);
+  // The object goes before its socket: a peer that sees EOF knows the server holds nothing more
+  // of the connection (and the open gauge already says so).
+  conn.reset();
   --counters_.open;
+  ::close(fd);
 }
 
 void ConnectionServer::dispatch(std::unique_ptr<Connection> conn) {
@@ -586,9 +594,14 @@ void ConnectionServer::serve_connection(std::unique_ptr<Connection> conn) {
     const bool last = stopping_ || conn->requests + 1 >= limits_.keep_alive_max_requests;
     bool client_closes = false;
     bool ok = false;
+    conn->request_parsed = false;
+    const SetupRequest setup = [this, &conn](httplib::Request& req) {
+      conn->request_parsed = true;
+      if (setup_request_) setup_request_(req);
+    };
     tls_connection = conn.get();
     try {
-      ok = process_request(conn->stream, last, client_closes, setup_request_);
+      ok = serve_one_request(conn->stream, last, client_closes, setup);
     } catch (const std::exception& e) {
       // Outside routing (e.g. in a content provider): httplib does not catch these.
       std::fprintf(stderr, "<3>magcal-web: request failed: %s\n", e.what());
@@ -598,7 +611,8 @@ void ConnectionServer::serve_connection(std::unique_ptr<Connection> conn) {
     tls_connection = nullptr;
     ++conn->requests;
     if (conn->stream.rejected() && direct_reply_) direct_reply_(conn->stream.rejected_status());
-    const bool reply_then_close = conn->close_after_reply || conn->stream.rejected();
+    const bool reply_then_close =
+        conn->close_after_reply || conn->stream.rejected() || !conn->request_parsed;
     if (!ok || last || client_closes || reply_then_close || stopping_) {
       close_connection(std::move(conn), reply_then_close);
       return;

@@ -1,15 +1,28 @@
-// The connection layer under cpp-httplib 0.11.4. httplib parses requests and writes responses
-// (Server::process_request), but its own accept loop is not used: in 0.11.4 every connection holds
-// a pool thread from accept to close (an idle keep-alive or slowloris client holds one for its
-// whole timeout), the request line and headers are read into memory with no size bound and no total
-// deadline, and chunked or length-less request bodies bypass the payload limit. So this layer owns
-// the sockets:
+// The connection layer under cpp-httplib 0.11.x. httplib parses requests and writes responses
+// (through httplib_internals.hpp, the one file that reaches its internals), but its own accept
+// loop is not used: in 0.11.4 every connection holds a pool thread from accept to close (an idle
+// keep-alive or slowloris client holds one for its whole timeout), the request line and headers
+// are read into memory with no size bound and no total deadline, and chunked or length-less
+// request bodies bypass the payload limit. So this layer owns the sockets:
 //  - one poll() thread accepts and parks connections; a connection goes to a worker only once its
 //    request line and headers are complete in the socket buffer (peeked with MSG_PEEK, woken by
 //    SO_RCVLOWAT as more arrives), so idle and slowloris connections cost no worker;
 //  - ConnectionStream (the httplib::Stream handed to process_request) caps the request line and
 //    headers in bytes and lines and gives them one total deadline, answering 414/431/408 itself;
 //  - request bodies are read by the router through read_body(), never by httplib.
+//
+// Who owns a Connection. Exactly one std::unique_ptr owns it at any time, and only the thread that
+// holds that pointer touches the object:
+//  - the poll thread, from accept until it is ready for a worker (its `idle` list) and again
+//    from the moment it takes it out of parked_;
+//  - the queue work_ and the list parked_, under mutex_, between threads (nobody touches the
+//    object while it sits there);
+//  - one worker, from popping it off work_ until it parks it or closes it.
+// The only raw pointer is the worker's thread-local current_connection(), set around one
+// process_request() call of the connection that worker owns, reset before the worker lets go.
+// Whoever owns it last destroys it and then closes its socket (close_connection()), so a peer's
+// EOF means the object is gone; run() destroys what is left in idle and parked_ only after every
+// worker has been joined.
 #pragma once
 
 #include <sys/types.h>
@@ -30,6 +43,8 @@
 #include <vector>
 
 #include <httplib.h>
+
+#include "httplib_internals.hpp"
 
 namespace magcal::web::detail {
 
@@ -121,8 +136,11 @@ struct Connection {
   Connection(int fd, const ConnectionLimits& limits, int stop_fd, ConnectionCounters& counters)
       : stream(fd, limits, stop_fd, counters) {}
   ConnectionStream stream;
-  std::size_t requests = 0;            // served on this connection
-  bool close_after_reply = false;      // set by the router: unread body, refused request
+  std::size_t requests = 0;        // served on this connection
+  bool close_after_reply = false;  // set by the router: unread body, refused request
+  // httplib parsed this request's line and headers (its setup hook ran). A request it refused as
+  // malformed leaves its remaining bytes unparsed; read on, they would run as the next request.
+  bool request_parsed = false;
   Clock::time_point idle_deadline;     // while parked with nothing received: close then
   bool partial = false;                // parked with part of a request received
   Clock::time_point request_deadline;  // while partial: 408 then
@@ -130,9 +148,9 @@ struct Connection {
 };
 
 // httplib::Server with our own listener, poll loop and worker pool (see the file comment).
-class ConnectionServer : public httplib::Server {
+class ConnectionServer : public HttplibCore {
  public:
-  using SetupRequest = std::function<void(httplib::Request&)>;
+  using SetupRequest = HttplibCore::SetupRequest;
   // Called for replies the layer writes itself (408/414/431/503) — for the HTTP counters.
   using DirectReply = std::function<void(int status)>;
 
