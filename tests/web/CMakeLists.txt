@@ -1,5 +1,6 @@
 # The HTTP layer (web/) over real sockets on a free loopback port.
-add_executable(magcal_web_tests http_server_test.cpp http_abuse_test.cpp)
+add_executable(magcal_web_tests http_server_test.cpp http_abuse_test.cpp http_strict_test.cpp
+                                http_bulk_test.cpp)
 target_link_libraries(magcal_web_tests PRIVATE magcal_web GTest::gtest_main Threads::Threads
                                                magcal_warnings)
 target_compile_definitions(magcal_web_tests PRIVATE

@@ -261,6 +261,70 @@ std::string host_of(std::string_view authority) {
   return std::string(authority.substr(0, authority.find(':')));
 }
 
+// RFC 9110 §5.6.2 tchar: what a header name may hold. "Host : x" (space before the colon) is a
+// different name to httplib, so a check of "Host" would never see it (RFC 9112 §5.1: refuse).
+bool valid_header_name(std::string_view name) {
+  return !name.empty() && std::all_of(name.begin(), name.end(), [](char c) {
+    const auto u = static_cast<unsigned char>(c);
+    return std::isalnum(u) != 0 ||
+           std::string_view("!#$%&'*+-.^_`|~").find(c) != std::string_view::npos;
+  });
+}
+
+// Host = uri-host [":" port] (RFC 9110 §7.2, RFC 3986 §3.2.2), read strictly: a bracketed IPv6
+// literal, or a name or IPv4 address of letters, digits, '.' and '-'; a port of 1-5 digits.
+// "127.0.0.1:1@evil.com" (userinfo), spaces, paths and percent-escapes are malformed.
+bool valid_host_header(std::string_view host) {
+  std::string_view port;
+  if (host.starts_with("[")) {
+    const auto end = host.find(']');
+    if (end == std::string_view::npos || end == 1) return false;
+    const std::string_view literal = host.substr(1, end - 1);
+    if (!std::all_of(literal.begin(), literal.end(), [](char c) {
+          return std::isxdigit(static_cast<unsigned char>(c)) != 0 || c == ':' || c == '.';
+        })) {
+      return false;
+    }
+    const std::string_view rest = host.substr(end + 1);
+    if (!rest.empty()) {
+      if (rest.front() != ':') return false;
+      port = rest.substr(1);
+      if (port.empty()) return false;
+    }
+  } else {
+    const auto colon = host.find(':');
+    const std::string_view name = host.substr(0, colon);
+    if (name.empty() || !std::all_of(name.begin(), name.end(), [](char c) {
+          return std::isalnum(static_cast<unsigned char>(c)) != 0 || c == '.' || c == '-';
+        })) {
+      return false;
+    }
+    if (colon != std::string_view::npos) {
+      port = host.substr(colon + 1);
+      if (port.empty()) return false;
+    }
+  }
+  return port.size() <= 5 &&
+         std::all_of(port.begin(), port.end(), [](char c) { return c >= '0' && c <= '9'; });
+}
+
+// Why a request's header block is malformed, or empty when it is not.
+std::string malformed_headers(const Request& req) {
+  for (const auto& [name, value] : req.headers) {
+    if (!valid_header_name(name)) return "malformed header name '" + printable(name) + "'";
+  }
+  const std::size_t hosts = req.get_header_value_count("Host");
+  if (hosts > 1) return "more than one Host header";
+  if (hosts == 0) {
+    // RFC 9112 §3.2: an HTTP/1.1 request without Host is refused; HTTP/1.0 had none.
+    if (req.version == "HTTP/1.1") return "no Host header";
+    return {};
+  }
+  const std::string host = req.get_header_value("Host");
+  if (!valid_host_header(host)) return "malformed Host header '" + printable(host) + "'";
+  return {};
+}
+
 bool equal_ignoring_case(std::string_view a, std::string_view b) {
   return a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin(), [](char x, char y) {
            return std::tolower(static_cast<unsigned char>(x)) ==
@@ -277,6 +341,9 @@ struct HttpServer::Impl {
     max_streams = options.max_event_streams != 0
                       ? std::min(options.max_event_streams, workers > 0 ? workers - 1 : 0)
                       : workers / 2;
+    // /status, /health and /metrics keep two workers whatever downloads and streams do.
+    const std::size_t spare = max_streams + 2 < workers ? workers - max_streams - 2 : 1;
+    max_bulk = options.max_bulk_replies != 0 ? std::min(options.max_bulk_replies, spare) : spare;
     configure();
   }
 
@@ -302,6 +369,7 @@ struct HttpServer::Impl {
                  const nlohmann::json& body);
   void serve_asset(const std::string& name, Response& res);
   void serve_events(Response& res);
+  void serve_samples(Response& res);
   bool authorized(const Request& req, Response& res) const;
   bool origin_allowed(const Request& req, Response& res) const;
   void apply(const Reply& reply, Response& res) const;
@@ -317,6 +385,8 @@ struct HttpServer::Impl {
   detail::ConnectionServer server;
   std::size_t max_streams = 0;
   std::atomic<std::size_t> active_streams{0};
+  std::size_t max_bulk = 1;
+  std::atomic<std::size_t> active_bulk{0};  // /samples replies being written
   std::array<std::atomic<std::uint64_t>, 600> status_counts{};
   int port = -1;
 
@@ -365,7 +435,11 @@ void HttpServer::Impl::configure() {
   server.set_pre_routing_handler(
       [this](const Request& req, Response& res) { return route(req, res); });
   server.set_error_handler(httplib::Server::HandlerWithResponse([](const Request&, Response& res) {
-    if (res.body.empty() && !res.content_provider_) {
+    // A request httplib refused as malformed (400) ends its connection: the bytes after its
+    // request line are not a request of their own (request smuggling behind a proxy).
+    const auto* conn = detail::ConnectionServer::current_connection();
+    if (conn != nullptr && !conn->request_parsed) res.set_header("Connection", "close");
+    if (res.body.empty() && !detail::reply_is_streamed(res)) {
       const auto [code, message] = default_error(res.status);
       set_error(res, res.status, code, message);
     }
@@ -421,11 +495,21 @@ bool HttpServer::Impl::origin_allowed(const Request& req, Response& res) const {
     set_error(res, 403, "FORBIDDEN", "Host '" + host_of(host) + "' is not this server's");
     return false;
   }
+  // Fetch metadata (sent by browsers even where they send no Origin, e.g. for <img src>): only
+  // the page itself ("same-origin") or the user ("none": typed, bookmarked) may use the API.
+  // "same-site" is refused too: another port of this host is the same site.
+  const std::string fetch_site = req.get_header_value("Sec-Fetch-Site");
+  if (!fetch_site.empty() && fetch_site != "same-origin" && fetch_site != "none") {
+    set_error(res, 403, "FORBIDDEN", "cross-site requests are refused");
+    return false;
+  }
   const std::string origin = req.get_header_value("Origin");
   if (origin.empty()) return true;
-  const auto scheme_end = origin.find("://");
-  const std::string authority =
-      scheme_end == std::string::npos ? std::string() : origin.substr(scheme_end + 3);
+  // We serve plain HTTP only, so our own pages' Origin is "http://" + the Host they asked for.
+  constexpr std::string_view own_scheme = "http://";
+  const bool same_scheme = origin.size() > own_scheme.size() &&
+                           equal_ignoring_case(origin.substr(0, own_scheme.size()), own_scheme);
+  const std::string authority = same_scheme ? origin.substr(own_scheme.size()) : std::string();
   if (authority.empty() || !equal_ignoring_case(authority, host)) {
     set_error(res, 403, "FORBIDDEN", "cross-origin requests are refused");
     return false;
@@ -444,6 +528,13 @@ void HttpServer::Impl::apply(const Reply& reply, Response& res) const {
 }
 
 HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
+  if (const std::string why = malformed_headers(req); !why.empty()) {
+    // The framing of what follows is in doubt too: answer and close.
+    if (auto* conn = detail::ConnectionServer::current_connection()) conn->close_after_reply = true;
+    res.set_header("Connection", "close");
+    set_error(res, 400, "BAD_REQUEST", why);
+    return HandlerResponse::Handled;
+  }
   const Route found = resolve(req.path);
   const BodyCheck body_check = check_body(req, options.max_body_bytes);
   if (body_check.status != 0) {
@@ -515,7 +606,7 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
       set_json(res, 200, service.status());
       return;
     case RouteId::samples:
-      apply(service.samples(), res);
+      serve_samples(res);
       return;
     case RouteId::sessions:
       apply(service.sessions(), res);
@@ -602,6 +693,42 @@ void HttpServer::Impl::serve_events(Response& res) {
       [this](bool) { --active_streams; });
 }
 
+void HttpServer::Impl::serve_samples(Response& res) {
+  // Taken before the session is copied, so refused downloads cost no memory either.
+  std::size_t bulk = active_bulk.load();
+  do {
+    if (bulk >= max_bulk) {
+      set_error(res, 503, "TOO_MANY_DOWNLOADS",
+                "at most " + std::to_string(max_bulk) + " /samples downloads at a time");
+      res.set_header("Retry-After", "2");
+      return;
+    }
+  } while (!active_bulk.compare_exchange_weak(bulk, bulk + 1));
+  Reply reply;
+  try {
+    reply = service.samples();
+  } catch (...) {
+    --active_bulk;
+    throw;
+  }
+  if (reply.status != 200 || !reply.text) {
+    --active_bulk;
+    apply(reply, res);
+    return;
+  }
+  // Written by httplib after this returns; the slot is given back once it is done with the
+  // reply (written, failed or reset), when its releaser runs.
+  auto text = std::make_shared<const std::string>(std::move(*reply.text));
+  res.status = 200;
+  res.set_content_provider(
+      text->size(), reply.content_type,
+      [text](std::size_t offset, std::size_t length, httplib::DataSink& sink) {
+        const std::size_t n = std::min(length, text->size() - std::min(offset, text->size()));
+        return sink.write(text->data() + offset, n);
+      },
+      [this](bool) { --active_bulk; });
+}
+
 std::string HttpServer::Impl::http_metrics() const {
   std::string out;
   out += "# HELP magcal_http_requests_total HTTP replies sent, by status code.\n";
@@ -638,6 +765,9 @@ std::string HttpServer::Impl::http_metrics() const {
   out += "# HELP magcal_http_event_streams Open /events streams.\n";
   out += "# TYPE magcal_http_event_streams gauge\n";
   out += "magcal_http_event_streams " + std::to_string(active_streams.load()) + "\n";
+  out += "# HELP magcal_http_bulk_replies /samples replies being written.\n";
+  out += "# TYPE magcal_http_bulk_replies gauge\n";
+  out += "magcal_http_bulk_replies " + std::to_string(active_bulk.load()) + "\n";
   return out;
 }
 

@@ -1,0 +1,103 @@
+// Requests a lenient parser would let through: a malformed request followed by a smuggled one,
+// Host headers that name another server, cross-site fetches without an Origin. Each is answered
+// and, where the request's framing is in doubt, the connection is closed.
+#include "web_test_support.hpp"
+
+namespace magcal::web::test {
+namespace {
+
+class HttpStrictTest : public ::testing::Test {
+ protected:
+  RecordingService service;
+};
+
+// A complete POST /start after the malformed line: if the server read on, it would start a session.
+const std::string kSmuggled =
+    "POST /start HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 0\r\n\r\n";
+
+TEST_F(HttpStrictTest, AMalformedRequestIsAnsweredAndItsConnectionClosed) {
+  RunningServer server(service, {});
+  for (const std::string probe : {
+           "GET /a b HTTP/1.1\r\n",       // a space in the target
+           "get /status HTTP/1.1\r\n",    // methods are case-sensitive
+           "GET /status HTTP/1.2\r\n",    // no such version
+           "GET /status\r\n",             // no version at all
+           "GET /status HTTP/1.1 x\r\n",  // trailing garbage
+       }) {
+    SCOPED_TRACE(probe);
+    RawConnection conn(server.port());
+    conn.send(probe + kSmuggled);
+    const HttpReply reply = conn.read_reply();
+    EXPECT_EQ(reply.status, 400) << reply.head;
+    EXPECT_EQ(lower(reply.header("Connection")), "close");
+    EXPECT_TRUE(conn.closed_by_server(5000ms)) << "the connection stayed open";
+    EXPECT_EQ(conn.buffer().find("HTTP/1.1 201"), std::string::npos) << conn.buffer();
+  }
+  EXPECT_EQ(service.count("start"), 0U) << "a smuggled request started a session";
+}
+
+TEST_F(HttpStrictTest, AHostThatIsNotAPlainHostAndPortIsRefused) {
+  RunningServer server(service, {});
+  for (const std::string host : {
+           "Host: 127.0.0.1:1@evil.com",     // userinfo: the name after '@' is the server
+           "Host : evil.com",                // space before the colon: another header name
+           "Host: 127.0.0.1 evil.com",       // two names
+           "Host: 127.0.0.1/evil",           // a path
+           "Host: 127.0.0.1:80x",            // not a port
+           "Host: 127.0.0.1:",               // empty port
+           "Host: 127.0.0.1%40evil.com",     // an escape httplib decodes
+           "Host: [::1",                     // unclosed IPv6 literal
+           "Host: 127.0.0.1\r\nHost: evil",  // two Host headers
+       }) {
+    SCOPED_TRACE(host);
+    RawConnection conn(server.port());
+    conn.send("GET /status HTTP/1.1\r\n" + host + "\r\n\r\n");
+    const HttpReply reply = conn.read_reply();
+    EXPECT_EQ(reply.status, 400) << reply.head << reply.body;
+    EXPECT_EQ(reply.json()["error"]["code"], "BAD_REQUEST");
+    EXPECT_TRUE(conn.closed_by_server(5000ms));
+  }
+  RawConnection none(server.port());
+  none.send("GET /status HTTP/1.1\r\nConnection: close\r\n\r\n");
+  EXPECT_EQ(none.read_reply().status, 400) << "HTTP/1.1 without Host";
+  EXPECT_EQ(service.count("status"), 0U);
+  // What a browser or curl sends still works.
+  for (const std::string host : {"127.0.0.1", "127.0.0.1:8750", "localhost:8750", "[::1]:8750"}) {
+    SCOPED_TRACE(host);
+    RawConnection conn(server.port());
+    conn.send("GET /status HTTP/1.1\r\nHost: " + host + "\r\nConnection: close\r\n\r\n");
+    EXPECT_EQ(conn.read_reply().status, 200);
+  }
+}
+
+TEST_F(HttpStrictTest, CrossSiteFetchesAndAForeignSchemeAreRefused) {
+  RunningServer server(service, {});
+  const std::string host = "127.0.0.1:" + std::to_string(server.port());
+  // What <img src="http://127.0.0.1:8750/samples"> on another site sends: no Origin at all.
+  for (const std::string site : {"cross-site", "same-site"}) {
+    SCOPED_TRACE(site);
+    RawConnection conn(server.port());
+    conn.send("GET /samples HTTP/1.1\r\nHost: " + host + "\r\nSec-Fetch-Site: " + site +
+              "\r\nSec-Fetch-Mode: no-cors\r\nConnection: close\r\n\r\n");
+    const HttpReply reply = conn.read_reply();
+    EXPECT_EQ(reply.status, 403);
+    EXPECT_EQ(reply.json()["error"]["code"], "FORBIDDEN");
+  }
+  // The right host under another scheme is another origin.
+  RawConnection https(server.port());
+  https.send("POST /start HTTP/1.1\r\nHost: " + host + "\r\nOrigin: https://" + host +
+             "\r\nContent-Length: 0\r\nConnection: close\r\n\r\n");
+  EXPECT_EQ(https.read_reply().status, 403);
+  EXPECT_EQ(service.count("samples") + service.count("start"), 0U);
+  // The page itself and a typed URL still get through.
+  for (const std::string site : {"same-origin", "none"}) {
+    SCOPED_TRACE(site);
+    RawConnection conn(server.port());
+    conn.send("GET /samples HTTP/1.1\r\nHost: " + host + "\r\nSec-Fetch-Site: " + site +
+              "\r\nOrigin: http://" + host + "\r\nConnection: close\r\n\r\n");
+    EXPECT_EQ(conn.read_reply().status, 200);
+  }
+}
+
+}  // namespace
+}  // namespace magcal::web::test
