@@ -4,11 +4,12 @@
 #   release - -Werror build with the strict warning set, every test
 #   asan    - the whole suite again under ASan + UBSan, -fno-sanitize-recover=all
 #   fuzz    - each libFuzzer target for MAGCAL_FUZZ_SECONDS on top of its replayed corpus
+#   tsan    - the web and daemon tests (the threaded parts) under ThreadSanitizer
 # MAGCAL_STAGES="release asan" picks stages (default: all).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
-stages=${MAGCAL_STAGES:-"format release asan fuzz"}
+stages=${MAGCAL_STAGES:-"format release asan tsan fuzz"}
 jobs=${MAGCAL_JOBS:-$(nproc)}
 export MAGCAL_WITH_BROWSER=1
 scripts/install-deps.sh
@@ -39,6 +40,17 @@ if has asan; then
   build build/asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_SANITIZE=ON -DMAGCAL_BUILD_BENCH=OFF
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
     ctest --test-dir build/asan --output-on-failure -j "$jobs" --timeout 900 -LE no_sanitizer
+fi
+
+if has tsan; then
+  echo "== tsan: web and daemon tests under ThreadSanitizer"
+  targets="magcal_web_tests daemon_unit_test daemon_e2e_test magcald magcal-sim" \
+    build build/tsan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_TSAN=ON -DMAGCAL_BUILD_BENCH=OFF
+  for area in web daemon; do
+    TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1 \
+      ctest --test-dir "build/tsan/tests/$area" --output-on-failure -j "$jobs" --timeout 900 \
+      -LE no_sanitizer -E '^daemon_install_layout$'
+  done
 fi
 
 if has fuzz; then
