@@ -166,7 +166,7 @@ bool ConnectionStream::is_readable() const {
 }
 
 bool ConnectionStream::is_writable() const {
-  return !rejected() && wait_writable(fd_, limits_.write_timeout);
+  return !rejected() && wait_writable(fd_, limits_.write_timeout, stop_fd_);
 }
 
 void ConnectionStream::reject(int status, const char* code, const char* message) {

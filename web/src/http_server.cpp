@@ -341,9 +341,6 @@ struct HttpServer::Impl {
     max_streams = options.max_event_streams != 0
                       ? std::min(options.max_event_streams, workers > 0 ? workers - 1 : 0)
                       : workers / 2;
-    // /status, /health and /metrics keep two workers whatever downloads and streams do.
-    const std::size_t spare = max_streams + 2 < workers ? workers - max_streams - 2 : 1;
-    max_bulk = options.max_bulk_replies != 0 ? std::min(options.max_bulk_replies, spare) : spare;
     configure();
   }
 
@@ -369,7 +366,6 @@ struct HttpServer::Impl {
                  const nlohmann::json& body);
   void serve_asset(const std::string& name, Response& res);
   void serve_events(Response& res);
-  void serve_samples(Response& res);
   bool authorized(const Request& req, Response& res) const;
   bool origin_allowed(const Request& req, Response& res) const;
   void apply(const Reply& reply, Response& res) const;
@@ -385,8 +381,6 @@ struct HttpServer::Impl {
   detail::ConnectionServer server;
   std::size_t max_streams = 0;
   std::atomic<std::size_t> active_streams{0};
-  std::size_t max_bulk = 1;
-  std::atomic<std::size_t> active_bulk{0};  // /samples replies being written
   std::array<std::atomic<std::uint64_t>, 600> status_counts{};
   int port = -1;
 
@@ -606,7 +600,7 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
       set_json(res, 200, service.status());
       return;
     case RouteId::samples:
-      serve_samples(res);
+      apply(service.samples(), res);
       return;
     case RouteId::sessions:
       apply(service.sessions(), res);
@@ -693,42 +687,6 @@ void HttpServer::Impl::serve_events(Response& res) {
       [this](bool) { --active_streams; });
 }
 
-void HttpServer::Impl::serve_samples(Response& res) {
-  // Taken before the session is copied, so refused downloads cost no memory either.
-  std::size_t bulk = active_bulk.load();
-  do {
-    if (bulk >= max_bulk) {
-      set_error(res, 503, "TOO_MANY_DOWNLOADS",
-                "at most " + std::to_string(max_bulk) + " /samples downloads at a time");
-      res.set_header("Retry-After", "2");
-      return;
-    }
-  } while (!active_bulk.compare_exchange_weak(bulk, bulk + 1));
-  Reply reply;
-  try {
-    reply = service.samples();
-  } catch (...) {
-    --active_bulk;
-    throw;
-  }
-  if (reply.status != 200 || !reply.text) {
-    --active_bulk;
-    apply(reply, res);
-    return;
-  }
-  // Written by httplib after this returns; the slot is given back once it is done with the
-  // reply (written, failed or reset), when its releaser runs.
-  auto text = std::make_shared<const std::string>(std::move(*reply.text));
-  res.status = 200;
-  res.set_content_provider(
-      text->size(), reply.content_type,
-      [text](std::size_t offset, std::size_t length, httplib::DataSink& sink) {
-        const std::size_t n = std::min(length, text->size() - std::min(offset, text->size()));
-        return sink.write(text->data() + offset, n);
-      },
-      [this](bool) { --active_bulk; });
-}
-
 std::string HttpServer::Impl::http_metrics() const {
   std::string out;
   out += "# HELP magcal_http_requests_total HTTP replies sent, by status code.\n";
@@ -765,9 +723,6 @@ std::string HttpServer::Impl::http_metrics() const {
   out += "# HELP magcal_http_event_streams Open /events streams.\n";
   out += "# TYPE magcal_http_event_streams gauge\n";
   out += "magcal_http_event_streams " + std::to_string(active_streams.load()) + "\n";
-  out += "# HELP magcal_http_bulk_replies /samples replies being written.\n";
-  out += "# TYPE magcal_http_bulk_replies gauge\n";
-  out += "magcal_http_bulk_replies " + std::to_string(active_bulk.load()) + "\n";
   return out;
 }
 
