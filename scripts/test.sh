@@ -5,13 +5,14 @@
 #             the bridge firmware built with avr-gcc, run in simavr)
 #   asan    - the whole suite again under ASan + UBSan, -fno-sanitize-recover=all
 #   fuzz    - each libFuzzer target for MAGCAL_FUZZ_SECONDS on top of its replayed corpus
+#   tsan    - the web and daemon tests (the threaded parts) under ThreadSanitizer
 #   arm64   - cross-build for arm64, the `arm64`-labelled tests under qemu-user (scripts/arm64-stage.sh)
 # MAGCAL_STAGES="release asan" picks stages (default: all).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
 # arm64 runs only when named: its whole run under qemu has not been seen green yet.
-stages=${MAGCAL_STAGES:-"format release asan fuzz"}
+stages=${MAGCAL_STAGES:-"format release asan tsan fuzz"}
 jobs=${MAGCAL_JOBS:-$(nproc)}
 export MAGCAL_WITH_BROWSER=1
 scripts/install-deps.sh
@@ -45,6 +46,19 @@ if has asan; then
   build build/asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_SANITIZE=ON -DMAGCAL_BUILD_BENCH=OFF
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
     ctest --test-dir build/asan --output-on-failure -j "$jobs" --timeout 900 -LE no_sanitizer
+fi
+
+if has tsan; then
+  echo "== tsan: web and daemon tests under ThreadSanitizer"
+  targets="magcal_web_tests daemon_unit_test daemon_e2e_test magcald magcal-sim" \
+    build build/tsan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_TSAN=ON -DMAGCAL_BUILD_BENCH=OFF
+  # SlowReaderCannotHoldAWorker times a 32 MB reply against a slow reader; at TSan's speed the
+  # server cannot build it within the reader's 10 s (the release and asan stages run it).
+  for area in web daemon; do
+    TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1 \
+      ctest --test-dir "build/tsan/tests/$area" --output-on-failure -j "$jobs" --timeout 900 \
+      -LE no_sanitizer -E '^(daemon_install_layout|HttpAbuseTest.SlowReaderCannotHoldAWorker)$'
+  done
 fi
 
 if has fuzz; then
