@@ -1,8 +1,11 @@
 # Calibration engine: Eigen only, no I/O (see fit/README.md for the method).
 add_library(magcal_fit STATIC
   src/ellipsoid_als.cpp
+  src/codes.cpp
   src/fit_calibration.cpp
-  src/sphere_coverage.cpp)
+  src/fit_prior.cpp
+  src/sphere_coverage.cpp
+  src/verdict.cpp)
 target_include_directories(magcal_fit PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                       PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 # errno from sqrt/pow is never read; without it the compiler can inline sqrt in the O(N) loops.

@@ -4,7 +4,9 @@ add_library(magcal_report STATIC
   src/exports.cpp
   src/sample_file.cpp)
 target_include_directories(magcal_report PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+# zlib: gzip-compressed sample files (read_sample_path).
+find_package(ZLIB REQUIRED)
 target_link_libraries(magcal_report
   PUBLIC magcal_fit nlohmann_json::nlohmann_json
-  PRIVATE magcal_warnings)
+  PRIVATE magcal_warnings ZLIB::ZLIB)
 target_compile_definitions(magcal_report PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")

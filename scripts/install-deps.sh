@@ -8,7 +8,12 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   clang clang-format libclang-rt-14-dev
   socat curl procps python3
+  zlib1g-dev
 )
+# bench/: the whole-process comparisons (hyperfine, the numpy reference script).
+if [[ "${MAGCAL_WITH_BENCH:-0}" == 1 ]]; then
+  packages+=(hyperfine python3-numpy)
+fi
 if [[ "${MAGCAL_WITH_BROWSER:-0}" == 1 ]]; then
   packages+=(chromium nodejs)
 fi

@@ -8,7 +8,6 @@
 #include <cstdio>
 #include <cstring>
 #include <exception>
-#include <fstream>
 #include <iostream>
 #include <optional>
 #include <string>
@@ -31,7 +30,11 @@ constexpr const char* kFitUsage =
     "printed on stdout), 2 a usage or input error (named on stderr).\n"
     "\n"
     "Input: one sample per line, numbers separated by commas and/or whitespace. Lines starting\n"
-    "with '#', blank lines and a header line (a first line without numbers) are skipped.\n"
+    "with '#', blank lines, metadata lines before the header (fewer than three numbers) and the\n"
+    "header (a line without numbers) are skipped; a header naming magnetometer columns (mx,\n"
+    "mag_x, magX, ...) selects them. Also read: Arduino serial-monitor timestamps\n"
+    "('12:01:02.345 -> '), MotionCal 'Raw:' lines, JSON lines ({\"mx\": ..} or {\"mag\": [..]}),\n"
+    "and gzip files (FILE ending in .gz).\n"
     "\n"
     "options:\n"
     "  --model M        auto (default: the richest model the data supports), offset (hard iron\n"
@@ -47,6 +50,9 @@ constexpr const char* kFitUsage =
     "                   or px4 (param set CAL_MAG0_* lines)\n"
     "  --units U        unit of the input: counts, ut, gauss or mg. Checks the fitted field\n"
     "                   magnitude against Earth's and converts the autopilot exports\n"
+    "  --prior R.json   keep K from an earlier full calibration (its result JSON) and fit only\n"
+    "                   b and the field scale: a quick re-check from a small rotation; a prior\n"
+    "                   the samples no longer fit is reported (PRIOR_MISMATCH, poor)\n"
     "  --seed N         seed for the fit's random parts (default 1; same seed, same result)\n"
     "  --no-outlier-rejection\n"
     "                   use every sample (default: samples far off the ellipsoid are excluded\n"
@@ -64,6 +70,7 @@ struct FitCommandOptions {
   report::SampleFileOptions file;
   report::ExportFormat format = report::ExportFormat::json;
   std::string input;  // path, or "-" for stdin
+  std::string prior;  // path of an earlier result JSON, empty for none
   bool help = false;
 };
 
@@ -154,6 +161,9 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
       const auto units = report::parse_units(text);
       if (!units) throw UsageError{"--units '" + text + "' is not one of counts, ut, gauss, mg"};
       options.fit.units = *units;
+    } else if (arg == "--prior") {
+      options.prior = value();
+      if (options.prior.empty()) throw UsageError{"--prior needs a file name"};
     } else if (arg == "--seed") {
       options.fit.seed = parse_seed(value());
     } else if (arg == "--no-outlier-rejection") {
@@ -167,11 +177,58 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
   return options;
 }
 
+// A matrix written by result_to_json: three rows of three finite numbers.
+Eigen::Matrix3d matrix_from_json(const nlohmann::json& value, const std::string& name) {
+  Eigen::Matrix3d m;
+  if (!value.is_array() || value.size() != 3) throw UsageError{name + " is not a 3x3 matrix"};
+  for (std::size_t r = 0; r < 3; ++r) {
+    const nlohmann::json& row = value[r];
+    if (!row.is_array() || row.size() != 3) throw UsageError{name + " is not a 3x3 matrix"};
+    for (std::size_t c = 0; c < 3; ++c) {
+      if (!row[c].is_number()) throw UsageError{name + " holds a value that is not a number"};
+      m(static_cast<Eigen::Index>(r), static_cast<Eigen::Index>(c)) = row[c].get<double>();
+    }
+  }
+  return m;
+}
+
+// The prior from an earlier `magcal fit` (or /result) JSON: calibration.K, K_stddev,
+// target_field and noise.sigma.
+fit::Prior read_prior(const std::string& path) {
+  std::FILE* file = std::fopen(path.c_str(), "rb");
+  if (file == nullptr)
+    throw UsageError{"--prior: cannot open '" + path + "': " + std::strerror(errno)};
+  std::string text;
+  char chunk[1 << 14];
+  std::size_t got = 0;
+  while ((got = std::fread(chunk, 1, sizeof chunk, file)) > 0) text.append(chunk, got);
+  std::fclose(file);
+  const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
+  const std::string where = "--prior " + path + ": ";
+  if (j.is_discarded() || !j.is_object() || !j.contains("calibration") ||
+      !j["calibration"].is_object()) {
+    throw UsageError{where + "not a magcal result JSON (no \"calibration\" object)"};
+  }
+  const nlohmann::json& calibration = j["calibration"];
+  fit::Prior prior;
+  try {
+    prior.K = matrix_from_json(calibration.at("K"), "calibration.K");
+    prior.K_stddev = matrix_from_json(calibration.at("K_stddev"), "calibration.K_stddev");
+    prior.target_field = calibration.at("target_field").get<double>();
+    if (j.contains("noise") && j["noise"].contains("sigma")) {
+      prior.noise_sigma = j["noise"]["sigma"].get<double>();
+    }
+  } catch (const nlohmann::json::exception& error) {
+    throw UsageError{where + "missing or malformed calibration field (" + error.what() + ")"};
+  } catch (const UsageError& error) {
+    throw UsageError{where + error.message};
+  }
+  return prior;
+}
+
 report::SampleFile read_input(const FitCommandOptions& options) {
   if (options.input == "-") return report::read_sample_file(std::cin, options.file);
-  std::ifstream file(options.input);
-  if (!file) throw UsageError{"cannot open '" + options.input + "': " + std::strerror(errno)};
-  return report::read_sample_file(file, options.file);
+  return report::read_sample_path(options.input, options.file);
 }
 
 int run(int argc, char** argv) {
@@ -200,12 +257,18 @@ int run(int argc, char** argv) {
                           : std::string(" (the file is empty or holds only comments)"))};
   }
 
-  const fit::FitOutcome outcome = fit::fit_calibration(file.samples, options.fit);
+  for (const std::string& warning : file.warnings) {
+    std::fprintf(stderr, "magcal fit: %s: warning: %s\n", name.c_str(), warning.c_str());
+  }
+  const fit::FitOutcome outcome =
+      options.prior.empty()
+          ? fit::fit_calibration(file.samples, options.fit)
+          : fit::fit_with_prior(file.samples, read_prior(options.prior), options.fit);
   if (!outcome.ok()) {
     const fit::FitRefusal& refusal = *outcome.refusal;
     std::fputs((report::refusal_to_json(refusal).dump(2) + "\n").c_str(), stdout);
     std::fprintf(stderr, "magcal fit: %s: cannot calibrate (%s): %s\n", name.c_str(),
-                 refusal.code.c_str(), refusal.message.c_str());
+                 fit::to_string(refusal.code), refusal.message.c_str());
     return 1;
   }
   report::ResultContext context;

@@ -10,8 +10,10 @@
 #include <Eigen/Eigenvalues>
 
 #include "ellipsoid_als.hpp"
+#include "fit_internal.hpp"
 #include "magcal/fit/fit.hpp"
 #include "sphere_internal.hpp"
+#include "verdict.hpp"
 
 namespace magcal::fit {
 namespace {
@@ -44,25 +46,15 @@ constexpr int kMaxOutlierIterations = 10;
 // Delete-a-group jackknife replicates (fewer when there are fewer samples: delete-one).
 constexpr std::size_t kJackknifeGroups = 32;
 
-// Verdict thresholds (fit/README.md, "Verdict").
-constexpr double kCoverageMarginal = 0.50;  // share of the 100 equal-area regions
-constexpr double kCoveragePoor = 0.25;
-constexpr double kResidualMarginal = 0.05;  // verification radius_std / target radius
-constexpr double kResidualPoor = 0.10;
-constexpr double kDeterminationMarginal = 0.01;  // relative_stddev
-constexpr double kDeterminationPoor = 0.05;
-constexpr double kPlanarityPoor = 0.10;     // thinnest / widest spread of calibrated samples
-constexpr double kOutliersMarginal = 0.10;  // outlier share
-constexpr double kOutliersPoor = 0.25;
-constexpr double kConditionMarginal = 3.0;  // ellipsoid axis ratio
 // Automatic model: a simpler model may need at most this much more estimated noise than the
 // richest model that fitted (misfit below ~1/3 of the noise, added in quadrature).
 constexpr double kReducedNoiseRatio = 1.05;
-
-// Earth's field at the surface: the World Magnetic Model 2020 total intensity ranges from about
-// 22 uT (South Atlantic Anomaly) to 67 uT (near the magnetic poles).
-constexpr double kEarthFieldMinMicrotesla = 22.0;
-constexpr double kEarthFieldMaxMicrotesla = 67.0;
+// Automatic model, nested-model test: a simpler model is accepted only when none of its b, K and
+// field_radius entries is further than this many of the reference's jackknife stddevs from the
+// reference's estimate. Under the simpler model the difference has a stddev below the
+// reference's (Hausman), so 3 rejects a true simpler model in well under 1 % of fits per entry,
+// while a bias of 3 stddevs is caught.
+constexpr double kNestedZ = 3.0;
 
 // A number with `decimals` digits after the point, for messages.
 std::string fixed(double value, int decimals) {
@@ -95,7 +87,7 @@ Solved solve_moments(const MomentSums& moments, Model model, const Scaling& scal
   Solved out;
   const detail::AlsOutcome als = detail::solve_als(moments, model, noise_hint);
   if (!als.solution) {
-    out.refusal = {"NUMERICAL_FAILURE",
+    out.refusal = {RefusalCode::numerical_failure,
                    als.failure == detail::AlsFailure::no_noise_root
                        ? "the noise-corrected scatter matrix never became singular: no noise "
                          "level explains these samples as an ellipsoid"
@@ -104,7 +96,7 @@ Solved solve_moments(const MomentSums& moments, Model model, const Scaling& scal
   }
   const auto ellipsoid = detail::quadric_to_ellipsoid(*als.solution);
   if (!ellipsoid) {
-    out.refusal = {"NOT_AN_ELLIPSOID",
+    out.refusal = {RefusalCode::not_an_ellipsoid,
                    "the best-fitting quadric is not an ellipsoid (the samples do not surround a "
                    "centre, or they are too noisy or too few in some direction)"};
     return out;
@@ -115,7 +107,7 @@ Solved solve_moments(const MomentSums& moments, Model model, const Scaling& scal
   e.noise_variance = als.solution->noise_variance;
   e.noise_sigma = scaling.scale * std::sqrt(std::max(0.0, als.solution->noise_variance));
   if (!e.A.allFinite() || !e.b.allFinite() || !std::isfinite(e.noise_sigma)) {
-    out.refusal = {"NUMERICAL_FAILURE", "the fitted ellipsoid is not finite"};
+    out.refusal = {RefusalCode::numerical_failure, "the fitted ellipsoid is not finite"};
     return out;
   }
   out.ellipsoid = e;
@@ -337,24 +329,81 @@ RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model mode
   return finish(*fitted);
 }
 
-struct Candidate {
-  FitResult result;
-  int replicate_failures = 0;
-};
+using Candidate = detail::ModelFit;
 
 struct CandidateOutcome {
   std::optional<Candidate> candidate;
   FitRefusal refusal;
 };
 
-void raise_verdict(FitResult& result, Verdict severity, std::string code, std::string message) {
-  if (static_cast<int>(severity) > static_cast<int>(result.verdict)) result.verdict = severity;
-  result.issues.push_back({std::move(code), std::move(message)});
-}
-
 double largest_abs(const Eigen::MatrixXd& m) {
   return m.cwiseAbs().maxCoeff();
 }
+
+// Step: the jackknife spread of K, b and field_radius over delete-a-group replicates of the
+// inliers' moment sums: var = (G-1)/G * sum (theta_g - mean)^2.
+struct Spread {
+  Eigen::Matrix3d K_stddev = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b_stddev = Eigen::Vector3d::Zero();
+  double radius_stddev = 0;
+  int replicates = 0;  // replicates that gave an ellipsoid
+  int failures = 0;    // replicates that did not
+};
+
+std::optional<Spread> jackknife(const RobustFit& fit, const InputEllipsoid& e, Model model,
+                                Form form, double target) {
+  const MomentSums total = total_of(fit.groups);
+  std::vector<Eigen::Matrix3d> replicate_K;
+  std::vector<Eigen::Vector3d> replicate_b;
+  std::vector<double> replicate_radius;
+  Spread spread;
+  for (const MomentSums& group : fit.groups) {
+    if (group.count == 0) continue;  // an empty group repeats the full estimate
+    MomentSums replicate = total;
+    replicate -= group;
+    Solved rep = solve_moments(replicate, model, fit.scaling, e.noise_variance);
+    std::optional<Eigen::Matrix3d> rep_K;
+    if (rep.ellipsoid) rep_K = k_from_a(rep.ellipsoid->A, form, target);
+    if (!rep_K) {
+      ++spread.failures;
+      continue;
+    }
+    replicate_K.push_back(*rep_K);
+    replicate_b.push_back(rep.ellipsoid->b);
+    replicate_radius.push_back(mean_radius(rep.ellipsoid->A));
+  }
+  spread.replicates = static_cast<int>(replicate_K.size());
+  if (replicate_K.size() < 2) return std::nullopt;
+  const double count = static_cast<double>(replicate_K.size());
+  Eigen::Matrix3d mean_K = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d mean_b = Eigen::Vector3d::Zero();
+  double mean_r = 0;
+  for (std::size_t g = 0; g < replicate_K.size(); ++g) {
+    mean_K += replicate_K[g];
+    mean_b += replicate_b[g];
+    mean_r += replicate_radius[g];
+  }
+  mean_K /= count;
+  mean_b /= count;
+  mean_r /= count;
+  Eigen::Matrix3d var_K = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d var_b = Eigen::Vector3d::Zero();
+  double var_r = 0;
+  for (std::size_t g = 0; g < replicate_K.size(); ++g) {
+    var_K += (replicate_K[g] - mean_K).cwiseAbs2();
+    var_b += (replicate_b[g] - mean_b).cwiseAbs2();
+    var_r += (replicate_radius[g] - mean_r) * (replicate_radius[g] - mean_r);
+  }
+  const double factor = (count - 1) / count;
+  spread.K_stddev = (var_K * factor).cwiseSqrt();
+  spread.b_stddev = (var_b * factor).cwiseSqrt();
+  spread.radius_stddev = std::sqrt(var_r * factor);
+  return spread;
+}
+
+}  // namespace
+
+namespace detail {
 
 bool result_is_finite(const FitResult& r) {
   return r.K.allFinite() && r.b.allFinite() && r.K_stddev.allFinite() && r.b_stddev.allFinite() &&
@@ -367,34 +416,81 @@ bool result_is_finite(const FitResult& r) {
          std::isfinite(r.coverage.fraction);
 }
 
-// Fits one model and fills everything but the automatic-model notes.
+// Step: condition number of K and relative_stddev (K stddev against K's largest singular
+// value, b stddev against field_radius).
+void shape_of(FitResult& r) {
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(r.K);
+  const Eigen::Vector3d singular = svd.singularValues();
+  r.condition_number = singular(0) / singular(2);
+  r.relative_stddev =
+      std::max(largest_abs(r.K_stddev) / singular(0), largest_abs(r.b_stddev) / r.field_radius);
+}
+
+// Step: verification sphere fit of the calibrated inliers, the same of the raw inliers,
+// coverage, and the thinness of the calibrated samples (a ring or a narrow band leaves one
+// axis unseen). Returns the planarity, nullopt when the sphere fit fails.
+std::optional<double> verify(const std::vector<Eigen::Vector3d>& samples, FitResult& r) {
+  const auto verification = detail::fit_sphere_of(samples, &r.inlier, r.K, r.b);
+  const auto uncalibrated = detail::fit_sphere_of(samples, &r.inlier, Eigen::Matrix3d::Identity(),
+                                                  Eigen::Vector3d::Zero());
+  if (!verification || !uncalibrated) return std::nullopt;
+  r.verification = verification->sphere;
+  r.uncalibrated = uncalibrated->sphere;
+  r.coverage = detail::coverage_of(samples, &r.inlier, r.b, r.K);
+  const Eigen::Vector3d spread =
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(verification->covariance)
+          .eigenvalues()
+          .cwiseMax(0.0)
+          .cwiseSqrt();
+  return spread(2) > 0 ? spread(0) / spread(2) : 0;
+}
+
+// Step: what the verdict rules look at, from a verified result.
+detail::VerdictFacts facts_of(const FitResult& r, double planarity, int replicate_failures,
+                              FitOptions::Units units) {
+  detail::VerdictFacts f;
+  f.coverage = r.coverage.fraction;
+  f.planarity = planarity;
+  f.residual = r.verification.radius_std / r.target_field;
+  f.replicate_failures = replicate_failures;
+  f.relative_stddev = r.relative_stddev;
+  f.outlier_share = static_cast<double>(r.outliers) / static_cast<double>(r.samples_total);
+  f.condition_number = r.condition_number;
+  if (const auto per_unit = detail::microtesla_per_unit(units)) {
+    f.field_ut = r.field_radius * *per_unit;
+  }
+  return f;
+}
+
+}  // namespace detail
+
+namespace {
+
+using detail::facts_of;
+using detail::result_is_finite;
+using detail::shape_of;
+using detail::verify;
+
+CandidateOutcome refused(RefusalCode code, std::string message) {
+  CandidateOutcome out;
+  out.refusal = {code, std::move(message)};
+  return out;
+}
+
+// Fits one model: robust estimate, jackknife, verification, verdict.
 CandidateOutcome fit_model(const std::vector<Eigen::Vector3d>& samples, Model model,
                            const FitOptions& options) {
-  CandidateOutcome out;
   RobustOutcome robust = robust_fit(samples, model, options);
-  if (!robust.fit) {
-    out.refusal = robust.refusal;
-    return out;
-  }
-  const std::vector<bool>& inlier = robust.fit->inlier;
-  const std::size_t used = count_true(inlier);
+  if (!robust.fit) return refused(robust.refusal.code, robust.refusal.message);
   const double target = options.field.value_or(1.0);
-
-  // Final estimate and its jackknife replicates from the same grouped moment sums.
-  const Scaling& scaling = robust.fit->scaling;
-  const std::vector<MomentSums>& group_sums = robust.fit->groups;
-  const std::size_t groups = group_sums.size();
-  const MomentSums total = total_of(group_sums);
-  Solved main = solve_moments(total, model, scaling, std::nullopt);
-  if (!main.ellipsoid) {
-    out.refusal = main.refusal;
-    return out;
-  }
+  Solved main =
+      solve_moments(total_of(robust.fit->groups), model, robust.fit->scaling, std::nullopt);
+  if (!main.ellipsoid) return refused(main.refusal.code, main.refusal.message);
   const InputEllipsoid& e = *main.ellipsoid;
   const auto K = k_from_a(e.A, options.form, target);
   if (!K) {
-    out.refusal = {"NUMERICAL_FAILURE", "the fitted ellipsoid matrix has no square root"};
-    return out;
+    return refused(RefusalCode::numerical_failure,
+                   "the fitted ellipsoid matrix has no square root");
   }
 
   Candidate candidate;
@@ -406,181 +502,106 @@ CandidateOutcome fit_model(const std::vector<Eigen::Vector3d>& samples, Model mo
   r.field_radius = mean_radius(e.A);
   r.target_field = target;
   r.noise_sigma = e.noise_sigma;
+  r.inlier = robust.fit->inlier;
   r.samples_total = samples.size();
-  r.samples_used = used;
-  r.outliers = samples.size() - used;
-  r.inlier = inlier;
+  r.samples_used = count_true(r.inlier);
+  r.outliers = samples.size() - r.samples_used;
 
-  // Delete-a-group jackknife: var = (G-1)/G * sum (theta_g - mean)^2.
-  std::vector<Eigen::Matrix3d> replicate_K;
-  std::vector<Eigen::Vector3d> replicate_b;
-  std::vector<double> replicate_radius;
-  for (std::size_t g = 0; g < groups; ++g) {
-    MomentSums replicate = total;
-    replicate -= group_sums[g];
-    if (group_sums[g].count == 0) continue;  // an empty group repeats the full estimate
-    Solved rep = solve_moments(replicate, model, scaling, e.noise_variance);
-    std::optional<Eigen::Matrix3d> rep_K;
-    if (rep.ellipsoid) rep_K = k_from_a(rep.ellipsoid->A, options.form, target);
-    if (!rep_K) {
-      ++candidate.replicate_failures;
-      continue;
-    }
-    replicate_K.push_back(*rep_K);
-    replicate_b.push_back(rep.ellipsoid->b);
-    replicate_radius.push_back(mean_radius(rep.ellipsoid->A));
-  }
-  r.jackknife_groups = static_cast<int>(replicate_K.size());
-  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(r.K);
-  const double k_scale = svd.singularValues()(0);
-  r.condition_number = svd.singularValues()(0) / svd.singularValues()(2);
-  if (replicate_K.size() >= 2) {
-    const double count = static_cast<double>(replicate_K.size());
-    Eigen::Matrix3d mean_K = Eigen::Matrix3d::Zero();
-    Eigen::Vector3d mean_b = Eigen::Vector3d::Zero();
-    double mean_r = 0;
-    for (std::size_t g = 0; g < replicate_K.size(); ++g) {
-      mean_K += replicate_K[g];
-      mean_b += replicate_b[g];
-      mean_r += replicate_radius[g];
-    }
-    mean_K /= count;
-    mean_b /= count;
-    mean_r /= count;
-    Eigen::Matrix3d var_K = Eigen::Matrix3d::Zero();
-    Eigen::Vector3d var_b = Eigen::Vector3d::Zero();
-    double var_r = 0;
-    for (std::size_t g = 0; g < replicate_K.size(); ++g) {
-      var_K += (replicate_K[g] - mean_K).cwiseAbs2();
-      var_b += (replicate_b[g] - mean_b).cwiseAbs2();
-      var_r += (replicate_radius[g] - mean_r) * (replicate_radius[g] - mean_r);
-    }
-    const double factor = (count - 1) / count;
-    r.K_stddev = (var_K * factor).cwiseSqrt();
-    r.b_stddev = (var_b * factor).cwiseSqrt();
-    r.field_radius_stddev = std::sqrt(var_r * factor);
+  const std::optional<Spread> spread = jackknife(*robust.fit, e, model, options.form, target);
+  int replicate_failures = 0;
+  if (spread) {
+    r.K_stddev = spread->K_stddev;
+    r.b_stddev = spread->b_stddev;
+    r.field_radius_stddev = spread->radius_stddev;
+    r.jackknife_groups = spread->replicates;
+    replicate_failures = spread->failures;
   } else {
     // No usable replicates: report 100 % uncertainty rather than a made-up precision.
-    r.K_stddev = Eigen::Matrix3d::Constant(k_scale);
+    r.K_stddev =
+        Eigen::Matrix3d::Constant(Eigen::JacobiSVD<Eigen::Matrix3d>(r.K).singularValues()(0));
     r.b_stddev = Eigen::Vector3d::Constant(r.field_radius);
     r.field_radius_stddev = r.field_radius;
+    replicate_failures = static_cast<int>(robust.fit->groups.size());
   }
-  r.relative_stddev =
-      std::max(largest_abs(r.K_stddev) / k_scale, largest_abs(r.b_stddev) / r.field_radius);
-
-  // Verification on calibrated inliers, the same sphere fit on raw inliers.
-  const auto verification = detail::fit_sphere_of(samples, &inlier, r.K, r.b);
-  const auto uncalibrated =
-      detail::fit_sphere_of(samples, &inlier, Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero());
-  if (!verification || !uncalibrated) {
-    out.refusal = {"NUMERICAL_FAILURE", "the verification sphere fit failed"};
-    return out;
+  shape_of(r);
+  const std::optional<double> planarity = verify(samples, r);
+  if (!planarity) {
+    return refused(RefusalCode::numerical_failure, "the verification sphere fit failed");
   }
-  r.verification = verification->sphere;
-  r.uncalibrated = uncalibrated->sphere;
-  r.coverage = detail::coverage_of(samples, &inlier, r.b, r.K);
-
-  // Thinness of the calibrated samples: a ring or a narrow band leaves one axis unseen.
-  const Eigen::Vector3d spread =
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(verification->covariance)
-          .eigenvalues()
-          .cwiseMax(0.0)
-          .cwiseSqrt();
-  const double planarity = spread(2) > 0 ? spread(0) / spread(2) : 0;
-
-  r.verdict = Verdict::good;
-  if (r.coverage.fraction < kCoverageMarginal) {
-    raise_verdict(r, r.coverage.fraction < kCoveragePoor ? Verdict::poor : Verdict::marginal,
-                  "LOW_COVERAGE",
-                  "samples cover " + fixed(100 * r.coverage.fraction, 0) +
-                      " % of the sphere of directions; turn the sensor through more orientations");
-  }
-  if (planarity < kPlanarityPoor) {
-    raise_verdict(r, Verdict::poor, "NEAR_PLANAR",
-                  "the calibrated samples are nearly flat (thickness " + fixed(planarity, 3) +
-                      " of their width): the sensor was turned about one axis only");
-  }
-  const double residual = r.verification.radius_std / target;
-  if (residual > kResidualMarginal) {
-    raise_verdict(r, residual > kResidualPoor ? Verdict::poor : Verdict::marginal, "HIGH_RESIDUAL",
-                  "calibrated samples scatter by " + fixed(residual, 3) +
-                      " of the field radius around the sphere: noisy data or a field that "
-                      "changed during the capture");
-  }
-  if (candidate.replicate_failures > 0) {
-    raise_verdict(r, Verdict::poor, "WEAK_DETERMINATION",
-                  std::to_string(candidate.replicate_failures) +
-                      " of the jackknife subsets give no ellipsoid: the samples only barely "
-                      "determine the calibration");
-  } else if (r.relative_stddev > kDeterminationMarginal) {
-    raise_verdict(r, r.relative_stddev > kDeterminationPoor ? Verdict::poor : Verdict::marginal,
-                  "WEAK_DETERMINATION",
-                  "the calibration is uncertain by up to " + fixed(100 * r.relative_stddev, 1) +
-                      " % of its size (jackknife)");
-  }
-  const double outlier_share =
-      static_cast<double>(r.outliers) / static_cast<double>(samples.size());
-  if (outlier_share > kOutliersMarginal) {
-    raise_verdict(r, outlier_share > kOutliersPoor ? Verdict::poor : Verdict::marginal,
-                  "MANY_OUTLIERS",
-                  fixed(100 * outlier_share, 1) +
-                      " % of the samples lie off the ellipsoid and were left out");
-  }
-  if (r.condition_number > kConditionMarginal) {
-    raise_verdict(r, Verdict::marginal, "ILL_CONDITIONED",
-                  "the ellipsoid's axes differ by a factor " + fixed(r.condition_number, 1) +
-                      ": soft iron this strong is unusual; check for magnetised parts next to "
-                      "the sensor");
-  }
-  double unit_per_microtesla = 0;
-  switch (options.units) {
-    case FitOptions::Units::microtesla:
-      unit_per_microtesla = 1.0;
-      break;
-    case FitOptions::Units::gauss:
-      unit_per_microtesla = 0.01;  // 1 G = 100 uT
-      break;
-    case FitOptions::Units::milligauss:
-      unit_per_microtesla = 10.0;  // 1 mG = 0.1 uT
-      break;
-    case FitOptions::Units::counts:
-    case FitOptions::Units::unknown:
-      break;
-  }
-  if (unit_per_microtesla > 0) {
-    const double field_ut = r.field_radius / unit_per_microtesla;
-    if (field_ut < kEarthFieldMinMicrotesla || field_ut > kEarthFieldMaxMicrotesla) {
-      raise_verdict(r, Verdict::marginal, "FIELD_OUT_OF_RANGE",
-                    "the fitted field is " + fixed(field_ut, 1) + " uT, outside Earth's " +
-                        fixed(kEarthFieldMinMicrotesla, 0) + "-" +
-                        fixed(kEarthFieldMaxMicrotesla, 0) +
-                        " uT: a wrong unit or a disturbed site");
-    }
-  }
+  candidate.facts = facts_of(r, *planarity, replicate_failures, options.units);
+  detail::judge(candidate.facts, r);
   if (!result_is_finite(r)) {
-    out.refusal = {"NUMERICAL_FAILURE", "the fit produced a non-finite number"};
-    return out;
+    return refused(RefusalCode::numerical_failure, "the fit produced a non-finite number");
   }
+  CandidateOutcome out;
   out.candidate = std::move(candidate);
   return out;
 }
 
-// The automatic rule: a model is supported when its fit succeeded, every jackknife replicate
-// gave an ellipsoid and relative_stddev <= kDeterminationMarginal.
+// The automatic rule: a model is supported when every jackknife replicate gave an ellipsoid and
+// relative_stddev <= kDeterminationMarginal.
 bool supported(const Candidate& c) {
-  return c.replicate_failures == 0 && c.result.relative_stddev <= kDeterminationMarginal;
+  return c.facts.replicate_failures == 0 &&
+         c.result.relative_stddev <= detail::kDeterminationMarginal;
 }
 
-std::optional<FitRefusal> check_input(const std::vector<Eigen::Vector3d>& samples, Model model) {
+}  // namespace
+
+double detail::nested_limit() {
+  return kNestedZ;
+}
+
+double detail::nested_distance(const FitResult& simpler, const FitResult& reference) {
+  // A stddev of exactly 0 (noise-free data) must not turn rounding into a rejection.
+  const double floor = 1e-9 * reference.field_radius;
+  double worst = 0;
+  for (int i = 0; i < 3; ++i) {
+    worst = std::max(
+        worst, std::abs(simpler.b(i) - reference.b(i)) / std::max(reference.b_stddev(i), floor));
+  }
+  const double k_floor = 1e-9 * largest_abs(reference.K);
+  for (int i = 0; i < 9; ++i) {
+    worst = std::max(
+        worst, std::abs(simpler.K(i) - reference.K(i)) / std::max(reference.K_stddev(i), k_floor));
+  }
+  worst = std::max(worst, std::abs(simpler.field_radius - reference.field_radius) /
+                              std::max(reference.field_radius_stddev, floor));
+  return worst;
+}
+
+namespace {
+
+using detail::nested_distance;
+
+// A simpler model accepted by the nested test still hides the difference to the reference: its
+// stddevs are widened by that difference (in quadrature), so no reported stddev is smaller than
+// the model-choice error, and the verdict is judged again on the widened figures.
+void widen_by_model_choice(Candidate& simpler, const FitResult& reference) {
+  FitResult& r = simpler.result;
+  r.b_stddev =
+      r.b_stddev.binaryExpr(r.b - reference.b, [](double s, double d) { return std::hypot(s, d); });
+  r.K_stddev =
+      r.K_stddev.binaryExpr(r.K - reference.K, [](double s, double d) { return std::hypot(s, d); });
+  r.field_radius_stddev =
+      std::hypot(r.field_radius_stddev, r.field_radius - reference.field_radius);
+  shape_of(r);
+  simpler.facts.relative_stddev = r.relative_stddev;
+  detail::judge(simpler.facts, r);
+}
+
+}  // namespace
+
+std::optional<FitRefusal> detail::check_input(const std::vector<Eigen::Vector3d>& samples,
+                                              Model model) {
   const std::size_t needed = min_samples(model);
   if (samples.size() < needed) {
-    return FitRefusal{"TOO_FEW_SAMPLES", "got " + std::to_string(samples.size()) +
-                                             " samples; the " + to_string(model) +
-                                             " model needs at least " + std::to_string(needed)};
+    return FitRefusal{RefusalCode::too_few_samples,
+                      "got " + std::to_string(samples.size()) + " samples; the " +
+                          to_string(model) + " model needs at least " + std::to_string(needed)};
   }
   for (std::size_t i = 0; i < samples.size(); ++i) {
     if (!samples[i].allFinite()) {
-      return FitRefusal{"NON_FINITE_INPUT",
+      return FitRefusal{RefusalCode::non_finite_input,
                         "sample " + std::to_string(i + 1) + " is not a finite number (NaN or Inf)"};
     }
   }
@@ -591,24 +612,30 @@ std::optional<FitRefusal> check_input(const std::vector<Eigen::Vector3d>& sample
     covariance += x * x.transpose();
   }
   if (!(s.scale > 0) || !std::isfinite(s.scale) || !covariance.allFinite()) {
-    return FitRefusal{"DEGENERATE_GEOMETRY", "all samples are the same point"};
+    return FitRefusal{RefusalCode::degenerate_geometry, "all samples are the same point"};
   }
   const Eigen::Vector3d spread = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(covariance)
                                      .eigenvalues()
                                      .cwiseMax(0.0)
                                      .cwiseSqrt();
   if (spread(1) < kDegenerateSpreadRatio * spread(2)) {
-    return FitRefusal{"DEGENERATE_GEOMETRY",
+    return FitRefusal{RefusalCode::degenerate_geometry,
                       "all samples lie on a line: turn the sensor through many orientations"};
   }
   if (spread(0) < kDegenerateSpreadRatio * spread(2)) {
-    return FitRefusal{"DEGENERATE_GEOMETRY",
+    return FitRefusal{RefusalCode::degenerate_geometry,
                       "all samples lie in a plane: turn the sensor about more than one axis"};
   }
   return std::nullopt;
 }
 
-}  // namespace
+std::optional<detail::ModelFit> detail::fit_single_model(
+    const std::vector<Eigen::Vector3d>& samples, Model model, const FitOptions& options,
+    FitRefusal& refusal) {
+  CandidateOutcome fitted = fit_model(samples, model, options);
+  if (!fitted.candidate) refusal = fitted.refusal;
+  return std::move(fitted.candidate);
+}
 
 std::size_t min_samples(Model model) {
   switch (model) {
@@ -626,10 +653,11 @@ std::size_t min_samples(Model model) {
 FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const FitOptions& options) {
   FitOutcome outcome;
   if (options.field && !(*options.field > 0 && std::isfinite(*options.field))) {
-    outcome.refusal = FitRefusal{"INVALID_OPTION", "the target field must be a positive number"};
+    outcome.refusal =
+        FitRefusal{RefusalCode::invalid_option, "the target field must be a positive number"};
     return outcome;
   }
-  if (auto refusal = check_input(samples, options.model)) {
+  if (auto refusal = detail::check_input(samples, options.model)) {
     outcome.refusal = std::move(refusal);
     return outcome;
   }
@@ -645,16 +673,18 @@ FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const Fi
 
   // Automatic (fit/README.md, "Automatic model"): walk full -> diagonal -> offset. The first
   // model that fits is the reference. A simpler model must explain the samples about as well as
-  // the reference (noise estimate within kReducedNoiseRatio): one that needs more "noise" is
-  // biased however small its stddev, and the walk stops there. The first supported model wins;
-  // if none is supported, the simplest that still explains the samples is taken.
+  // the reference (noise estimate within kReducedNoiseRatio) and agree with the reference's
+  // estimate within its uncertainty (nested_distance <= kNestedZ): one that does not is biased
+  // however small its stddev, and the walk stops there. An accepted simpler model's stddevs are
+  // widened by its difference to the reference. The first supported model wins; if none is
+  // supported, the simplest accepted one is taken.
   std::vector<Model> order;
   for (Model m : {Model::full, Model::diagonal, Model::offset}) {
     if (samples.size() >= min_samples(m)) order.push_back(m);
   }
   std::vector<Candidate> fitted;
   std::optional<FitRefusal> first_refusal;
-  std::optional<double> reference_sigma;
+  std::optional<FitResult> reference;
   std::string reasons;
   const auto note = [&reasons](Model m, const std::string& why) {
     reasons += std::string(reasons.empty() ? "" : "; ") + to_string(m) + ": " + why;
@@ -667,19 +697,30 @@ FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const Fi
       note(m, c.refusal.message);
       continue;
     }
-    const FitResult& r = c.candidate->result;
-    if (!reference_sigma) reference_sigma = r.noise_sigma;
-    const double allowed = kReducedNoiseRatio * *reference_sigma + 1e-9 * r.field_radius;
-    if (r.noise_sigma > allowed) {
-      note(m, "explains the samples worse (noise " + fixed(r.noise_sigma, 4) + " against " +
-                  fixed(*reference_sigma, 4) + ")");
-      break;  // simpler models fit worse still
+    if (reference) {
+      const FitResult& r = c.candidate->result;
+      const double allowed = kReducedNoiseRatio * reference->noise_sigma + 1e-9 * r.field_radius;
+      if (r.noise_sigma > allowed) {
+        note(m, "explains the samples worse (noise " + fixed(r.noise_sigma, 4) + " against " +
+                    fixed(reference->noise_sigma, 4) + ")");
+        break;  // simpler models fit worse still
+      }
+      const double distance = nested_distance(r, *reference);
+      if (distance > kNestedZ) {
+        note(m, "disagrees with the " + std::string(to_string(reference->model)) + " model by " +
+                    fixed(distance, 1) + " of its stddevs");
+        break;  // simpler models are nested in this one: biased at least as much
+      }
+      widen_by_model_choice(*c.candidate, *reference);
+    } else {
+      reference = c.candidate->result;
     }
     if (supported(*c.candidate)) {
       chosen = std::move(c.candidate);
       break;
     }
-    note(m, "parameters uncertain by " + fixed(100 * r.relative_stddev, 1) + " %");
+    note(m,
+         "parameters uncertain by " + fixed(100 * c.candidate->result.relative_stddev, 1) + " %");
     fitted.push_back(std::move(*c.candidate));
   }
   if (!chosen && !fitted.empty()) chosen = std::move(fitted.back());
@@ -691,8 +732,9 @@ FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const Fi
   if (result.model != Model::full) {
     std::string why =
         samples.size() < min_samples(Model::full) ? "too few samples for the full model" : reasons;
-    result.issues.push_back({"MODEL_REDUCED", std::string("fitted the ") + to_string(result.model) +
-                                                  " model (" + why + ")"});
+    result.issues.push_back(
+        {IssueCode::model_reduced,
+         std::string("fitted the ") + to_string(result.model) + " model (" + why + ")"});
   }
   outcome.result = std::move(result);
   return outcome;

@@ -111,7 +111,7 @@ json result_to_json(const fit::FitResult& result, const ResultContext& context) 
 
   json issues = json::array();
   for (const fit::Issue& issue : result.issues) {
-    issues.push_back({{"code", issue.code}, {"message", issue.message}});
+    issues.push_back({{"code", fit::to_string(issue.code)}, {"message", issue.message}});
   }
 
   return {
@@ -137,7 +137,7 @@ json result_to_json(const fit::FitResult& result, const ResultContext& context) 
 }
 
 json refusal_to_json(const fit::FitRefusal& refusal) {
-  return {{"error", {{"code", refusal.code}, {"message", refusal.message}}}};
+  return {{"error", {{"code", fit::to_string(refusal.code)}, {"message", refusal.message}}}};
 }
 
 }  // namespace magcal::report

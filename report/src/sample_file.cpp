@@ -1,12 +1,19 @@
 // The sample-file reader of `magcal fit`: one sample per line, the rules are in report.hpp.
 #include <algorithm>
 #include <array>
+#include <cctype>
+#include <cerrno>
 #include <charconv>
 #include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <memory>
 #include <string>
 #include <string_view>
 #include <system_error>
 #include <vector>
+
+#include <zlib.h>
 
 #include "magcal/report/report.hpp"
 
@@ -89,6 +96,90 @@ bool is_index_spec(const std::string& spec) {
          std::all_of(spec.begin(), spec.end(), [](char c) { return c >= '0' && c <= '9'; });
 }
 
+// Lower case without the separators people put inside names: "Mag_X" -> "magx".
+std::string normalised_name(std::string_view name) {
+  std::string out;
+  for (char c : name) {
+    if (c == '_' || c == '.' || c == '-' || c == ' ') continue;
+    out += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  }
+  return out;
+}
+
+// Name stems before or after the axis letter, per sensor. One table: the magnetometer's pick the
+// columns, the others' only warn.
+constexpr std::array<const char*, 8> kMagnetometerStems{
+    "m", "mag", "magn", "magnet", "magnetometer", "compass", "h", "field"};
+constexpr std::array<const char*, 9> kOtherSensorStems{
+    "a", "acc", "accel", "accelerometer", "g", "gyr", "gyro", "gyroscope", "w"};
+// Suffixes that leave the meaning alone: mx_raw, magx_ut.
+constexpr std::array<const char*, 6> kNameSuffixes{"", "raw", "ut", "ga", "mg", "counts"};
+
+template <std::size_t N>
+bool names_axis_of(std::string_view name, int axis, const std::array<const char*, N>& stems) {
+  const std::string n = normalised_name(name);
+  const char letter = "xyz"[axis];
+  for (const char* stem : stems) {
+    for (const char* suffix : kNameSuffixes) {
+      if (n == std::string(stem) + letter + suffix) return true;     // magx, mxraw
+      if (n == std::string(1, letter) + stem + suffix) return true;  // xmag
+    }
+  }
+  return false;
+}
+
+std::optional<int> other_sensor_axis(std::string_view name) {
+  for (int axis = 0; axis < 3; ++axis) {
+    if (names_axis_of(name, axis, kOtherSensorStems)) return axis;
+  }
+  return std::nullopt;
+}
+
+// The magnetometer's x, y, z columns in a header, when it names all three (the first of each).
+std::optional<std::array<std::size_t, 3>> magnetometer_columns(
+    const std::vector<std::string>& names) {
+  std::array<std::size_t, 3> found{};
+  for (int axis = 0; axis < 3; ++axis) {
+    const auto it = std::find_if(names.begin(), names.end(), [axis](const std::string& name) {
+      return is_magnetometer_name(name, axis);
+    });
+    if (it == names.end()) return std::nullopt;
+    found[static_cast<std::size_t>(axis)] = static_cast<std::size_t>(it - names.begin());
+  }
+  return found;
+}
+
+// Drops an Arduino IDE serial-monitor timestamp, "12:01:02.345 -> " (its "Show timestamp").
+std::string_view without_timestamp(std::string_view line) {
+  const auto digits = [&line](std::size_t at, std::size_t count) {
+    for (std::size_t i = at; i < at + count; ++i) {
+      if (i >= line.size() || line[i] < '0' || line[i] > '9') return false;
+    }
+    return true;
+  };
+  // hh:mm:ss.mmm
+  if (line.size() < 16 || !digits(0, 2) || line[2] != ':' || !digits(3, 2) || line[5] != ':' ||
+      !digits(6, 2) || line[8] != '.' || !digits(9, 3)) {
+    return line;
+  }
+  const std::size_t arrow = line.find("->", 12);
+  if (arrow == std::string_view::npos || !trim(line.substr(12, arrow - 12)).empty()) return line;
+  return trim(line.substr(arrow + 2));
+}
+
+// A serial record tag, "Raw:" in "Raw:1,2,3": letters and digits, then ':' (not a time).
+std::optional<std::string_view> record_tag(std::string_view line) {
+  std::size_t i = 0;
+  while (i < line.size() && std::isalnum(static_cast<unsigned char>(line[i]))) ++i;
+  if (i == 0 || i >= line.size() || line[i] != ':') return std::nullopt;
+  if (!std::isalpha(static_cast<unsigned char>(line[0]))) return std::nullopt;
+  return line.substr(0, i);
+}
+
+// The PJRC MotionCal serial format: "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" (accelerometer 8192 LSB/g,
+// gyroscope 16 LSB/(deg/s), magnetometer 10 LSB/uT); the magnetometer is fields 7-9.
+constexpr std::array<std::size_t, 3> kMotionCalRawColumns{6, 7, 8};
+
 // The reader's state: what has been seen so far.
 enum class ReaderState {
   expecting_first_line,  // no non-comment line seen yet: the next one may be the header
@@ -115,22 +206,45 @@ class SampleFileReader {
   }
 
   void feed(std::string_view line, std::size_t line_number) {
-    const std::string_view trimmed = trim(line);
+    std::string_view trimmed = without_timestamp(trim(line));
     if (trimmed.empty() || trimmed.front() == '#') return;
+    if (trimmed.front() == '{') {
+      feed_json(trimmed, line_number);
+      return;
+    }
+    bool motioncal_raw = false;
+    if (const auto tag = record_tag(trimmed)) {
+      if (*tag != "Raw") {
+        ++file_.ignored_lines;
+        return;
+      }
+      motioncal_raw = true;
+      trimmed.remove_prefix(tag->size() + 1);
+    }
     split_fields(trimmed, fields_);
     if (state_ == ReaderState::expecting_first_line) {
-      state_ = ReaderState::expecting_data;
-      const bool any_number = std::any_of(fields_.begin(), fields_.end(), is_number_token);
-      if (!any_number) {
+      const auto numbers = std::count_if(fields_.begin(), fields_.end(), is_number_token);
+      if (numbers == 0) {
+        state_ = ReaderState::expecting_data;
         take_header(line_number);
         return;
       }
+      if (numbers < 3) {
+        ++file_.ignored_lines;  // a logger's metadata line before the header
+        return;
+      }
+      state_ = ReaderState::expecting_data;
       if (needs_header_) {
         throw SampleFileError(line_number,
                               "line " + std::to_string(line_number) +
                                   ": --columns names columns but the file has no header line "
-                                  "(this line holds numbers)");
+                                  "before its first data line (this line holds numbers)");
       }
+    }
+    if (!columns_known_ && motioncal_raw && options_.columns.empty() &&
+        fields_.size() > kMotionCalRawColumns[2]) {
+      file_.columns = kMotionCalRawColumns;
+      columns_known_ = true;
     }
     if (!columns_known_ && !choose_default_columns(line_number)) {
       ++file_.skipped_lines;  // only reached with skip_bad
@@ -168,7 +282,19 @@ class SampleFileReader {
     names.reserve(fields_.size());
     for (std::string_view field : fields_) names.emplace_back(field);
     file_.header = names;
-    if (options_.columns.empty() || !needs_header_) return;
+    if (options_.columns.empty()) {
+      if (const auto columns = magnetometer_columns(names)) {
+        file_.columns = *columns;
+        columns_known_ = true;
+        return;
+      }
+      // The default columns are chosen on the first data line; warn_if_other_sensor then.
+      return;
+    }
+    if (!needs_header_) {
+      warn_if_other_sensor();
+      return;
+    }
     for (std::size_t i = 0; i < 3; ++i) {
       const std::string& spec = options_.columns[i];
       if (is_index_spec(spec)) {
@@ -184,6 +310,115 @@ class SampleFileReader {
       file_.columns[i] = static_cast<std::size_t>(found - names.begin());
     }
     columns_known_ = true;
+    warn_if_other_sensor();
+  }
+
+  // The fitted columns, when the header names them like an accelerometer's or a gyroscope's.
+  void warn_if_other_sensor() {
+    if (!file_.header) return;
+    const std::vector<std::string>& names = *file_.header;
+    for (std::size_t column : file_.columns) {
+      if (column < names.size() && other_sensor_axis(names[column])) {
+        file_.warnings.push_back("the fitted columns include '" + names[column] +
+                                 "', named like another sensor's (accelerometer or gyroscope), "
+                                 "not a magnetometer's; choose them with --columns");
+        return;
+      }
+    }
+  }
+
+  // One JSON object per line. The keys are chosen on the first object and kept.
+  void feed_json(std::string_view line, std::size_t line_number) {
+    const auto bad = [&](const std::string& problem) {
+      if (options_.skip_bad) {
+        ++file_.skipped_lines;
+        return;
+      }
+      throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " + problem);
+    };
+    state_ = ReaderState::expecting_data;
+    const nlohmann::json object = nlohmann::json::parse(line, nullptr, false);
+    if (object.is_discarded() || !object.is_object()) {
+      bad("not a JSON object");
+      return;
+    }
+    if (!json_keys_) {
+      json_keys_ = choose_json_keys(object);
+      if (!json_keys_) {
+        // The keys are a property of the file, so a wrong guess is an error even with skip_bad.
+        throw SampleFileError(line_number,
+                              "line " + std::to_string(line_number) +
+                                  ": no magnetometer values found in the JSON object (keys like "
+                                  "mx, mag_x, or \"mag\": [x, y, z]); name them with --columns");
+      }
+    }
+    Eigen::Vector3d sample;
+    for (int axis = 0; axis < 3; ++axis) {
+      const nlohmann::json* value = &object;
+      for (const std::string& step : (*json_keys_)[static_cast<std::size_t>(axis)]) {
+        if (value->is_object() && value->contains(step)) {
+          value = &(*value)[step];
+        } else if (value->is_array() && !step.empty() && step[0] >= '0' && step[0] <= '2' &&
+                   static_cast<std::size_t>(step[0] - '0') < value->size()) {
+          value = &(*value)[static_cast<std::size_t>(step[0] - '0')];
+        } else {
+          bad("no value for the " + std::string(1, "xyz"[axis]) + " axis");
+          return;
+        }
+      }
+      if (!value->is_number() || !std::isfinite(value->get<double>())) {
+        bad("the " + std::string(1, "xyz"[axis]) + " value is not a finite number");
+        return;
+      }
+      sample[axis] = value->get<double>();
+    }
+    file_.samples.push_back(sample);
+  }
+
+  // Paths (key steps; "0".."2" index an array) to the x, y and z values.
+  using JsonPath = std::vector<std::string>;
+  std::optional<std::array<JsonPath, 3>> choose_json_keys(const nlohmann::json& object) const {
+    std::array<JsonPath, 3> paths;
+    if (!options_.columns.empty()) {
+      // --columns names the keys; "mag.x" reaches into an object.
+      for (std::size_t axis = 0; axis < 3; ++axis) {
+        std::string_view spec = options_.columns[axis];
+        while (true) {
+          const std::size_t dot = spec.find('.');
+          paths[axis].emplace_back(spec.substr(0, dot));
+          if (dot == std::string_view::npos) break;
+          spec.remove_prefix(dot + 1);
+        }
+      }
+      return paths;
+    }
+    bool flat = true;
+    for (int axis = 0; axis < 3 && flat; ++axis) {
+      flat = false;
+      for (const auto& [key, value] : object.items()) {
+        if (is_magnetometer_name(key, axis) && value.is_number()) {
+          paths[static_cast<std::size_t>(axis)] = {key};
+          flat = true;
+          break;
+        }
+      }
+    }
+    if (flat) return paths;
+    for (const char* key : {"mag", "magnetometer", "compass", "m"}) {
+      if (!object.contains(key)) continue;
+      const nlohmann::json& inner = object[key];
+      for (std::size_t axis = 0; axis < 3; ++axis) {
+        if (inner.is_array() && inner.size() == 3) {
+          paths[axis] = {key, std::string(1, static_cast<char>('0' + axis))};
+        } else if (inner.is_object()) {
+          paths[axis] = {key, std::string(1, "xyz"[axis])};
+        } else {
+          return std::nullopt;
+        }
+      }
+      return paths;
+    }
+    return std::nullopt;
   }
 
   // No --columns: the first three fields of the first data line that are numbers. Returns
@@ -211,6 +446,7 @@ class SampleFileReader {
     }
     file_.columns = chosen;
     columns_known_ = true;
+    warn_if_other_sensor();
     return true;
   }
 
@@ -257,23 +493,14 @@ class SampleFileReader {
   bool needs_header_ = false;   // some column is given by name
   bool columns_known_ = false;  // file_.columns holds the columns to read
   std::vector<std::string_view> fields_;
+  std::optional<std::array<JsonPath, 3>> json_keys_;  // chosen on the first JSON object
 };
 
 }  // namespace
 
-SampleFile read_sample_file(std::istream& in, const SampleFileOptions& options) {
-  // Read everything first, then split lines in memory: per-line std::getline was the reader's
-  // main cost on a 1e5-line file.
-  std::string text;
-  char chunk[1 << 16];
-  while (in.read(chunk, sizeof chunk) || in.gcount() > 0) {
-    text.append(chunk, static_cast<std::size_t>(in.gcount()));
-  }
-  if (in.bad()) throw SampleFileError(0, "read error");
-
+SampleFile read_sample_text(std::string_view all, const SampleFileOptions& options) {
   SampleFileReader reader(options);
-  reader.reserve(static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n')) + 1);
-  std::string_view all(text);
+  reader.reserve(static_cast<std::size_t>(std::count(all.begin(), all.end(), '\n')) + 1);
   // A UTF-8 byte order mark (spreadsheet CSV exports write one) would glue onto the first name.
   if (all.substr(0, 3) == "\xEF\xBB\xBF") all.remove_prefix(3);
   std::size_t line_number = 0;
@@ -286,6 +513,75 @@ SampleFile read_sample_file(std::istream& in, const SampleFileOptions& options) 
     start = end + 1;
   }
   return reader.finish();
+}
+
+SampleFile read_sample_file(std::istream& in, const SampleFileOptions& options) {
+  // Read everything first, then split lines in memory: per-line std::getline was the reader's
+  // main cost on a 1e5-line file.
+  std::string text;
+  char chunk[1 << 16];
+  while (in.read(chunk, sizeof chunk) || in.gcount() > 0) {
+    text.append(chunk, static_cast<std::size_t>(in.gcount()));
+  }
+  if (in.bad()) throw SampleFileError(0, "read error");
+  return read_sample_text(text, options);
+}
+
+namespace {
+
+bool ends_with(const std::string& text, std::string_view suffix) {
+  return text.size() >= suffix.size() &&
+         std::string_view(text).substr(text.size() - suffix.size()) == suffix;
+}
+
+// The whole file, read with one size query and large reads (no growing buffer).
+std::string read_plain(const std::string& path) {
+  const std::unique_ptr<std::FILE, int (*)(std::FILE*)> file(std::fopen(path.c_str(), "rb"),
+                                                             &std::fclose);
+  if (!file) throw SampleFileError(0, "cannot open '" + path + "': " + std::strerror(errno));
+  std::string text;
+  if (std::fseek(file.get(), 0, SEEK_END) == 0) {
+    const long size = std::ftell(file.get());
+    if (size > 0) text.reserve(static_cast<std::size_t>(size));
+    std::rewind(file.get());
+  }
+  char chunk[1 << 16];
+  std::size_t got = 0;
+  while ((got = std::fread(chunk, 1, sizeof chunk, file.get())) > 0) text.append(chunk, got);
+  if (std::ferror(file.get())) {
+    throw SampleFileError(0, "cannot read '" + path + "': " + std::strerror(errno));
+  }
+  return text;
+}
+
+std::string read_gzip(const std::string& path) {
+  const std::unique_ptr<gzFile_s, int (*)(gzFile)> file(gzopen(path.c_str(), "rb"), &gzclose);
+  if (!file) throw SampleFileError(0, "cannot open '" + path + "': " + std::strerror(errno));
+  gzbuffer(file.get(), 1 << 17);
+  std::string text;
+  char chunk[1 << 16];
+  while (true) {
+    const int got = gzread(file.get(), chunk, sizeof chunk);
+    if (got < 0) {
+      int code = 0;
+      const char* message = gzerror(file.get(), &code);
+      throw SampleFileError(0, "'" + path + "' is not valid gzip data: " +
+                                   (code == Z_ERRNO ? std::strerror(errno) : message));
+    }
+    if (got == 0) break;
+    text.append(chunk, static_cast<std::size_t>(got));
+  }
+  return text;
+}
+
+}  // namespace
+
+SampleFile read_sample_path(const std::string& path, const SampleFileOptions& options) {
+  return read_sample_text(ends_with(path, ".gz") ? read_gzip(path) : read_plain(path), options);
+}
+
+bool is_magnetometer_name(std::string_view name, int axis) {
+  return axis >= 0 && axis < 3 && names_axis_of(name, axis, kMagnetometerStems);
 }
 
 std::vector<std::string> parse_column_list(const std::string& text) {

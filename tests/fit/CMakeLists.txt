@@ -4,12 +4,13 @@ add_executable(fit_test
   fit_basics_test.cpp
   fit_recovery_test.cpp
   fit_refusal_test.cpp
-  fit_captures_test.cpp)
+  fit_captures_test.cpp
+  fit_prior_test.cpp)
 target_link_libraries(fit_test PRIVATE magcal_fit GTest::gtest_main magcal_warnings)
 target_compile_definitions(fit_test PRIVATE MAGCAL_TESTDATA_DIR="${MAGCAL_TESTDATA_DIR}")
 gtest_discover_tests(fit_test DISCOVERY_TIMEOUT 60)
 
-add_executable(fit_accuracy_test fit_accuracy_test.cpp)
+add_executable(fit_accuracy_test fit_accuracy_test.cpp fit_model_choice_test.cpp)
 target_link_libraries(fit_accuracy_test PRIVATE magcal_fit GTest::gtest_main magcal_warnings)
 # ~40 fits at N = 1e5 and ~700 smaller ones: seconds when optimised (CI's sanitizer build is
 # optimised too, -O2 with ASan/UBSan).

@@ -39,7 +39,7 @@ TEST(Captures, CkExplorerGaussFitGood) {
   // 0.31 G = 31 uT: an Earth field, so no FIELD_OUT_OF_RANGE.
   EXPECT_GT(r.field_radius, 0.22);
   EXPECT_LT(r.field_radius, 0.67);
-  for (const auto& issue : r.issues) EXPECT_NE(issue.code, "FIELD_OUT_OF_RANGE");
+  for (const auto& issue : r.issues) EXPECT_NE(issue.code, IssueCode::field_out_of_range);
 }
 
 TEST(WindVane, OneAxisRotationIsNeverGood) {

@@ -198,7 +198,8 @@ TEST(AutomaticModel, ReducesWhenTooFewSamplesForTheFullModel) {
   ASSERT_TRUE(outcome.ok());
   EXPECT_NE(outcome.result->model, Model::full);
   bool reduced = false;
-  for (const auto& issue : outcome.result->issues) reduced |= issue.code == "MODEL_REDUCED";
+  for (const auto& issue : outcome.result->issues)
+    reduced |= issue.code == IssueCode::model_reduced;
   EXPECT_TRUE(reduced);
 }
 
@@ -227,7 +228,7 @@ TEST(Verdict, FieldOutOfRangeForKnownUnits) {
   const auto implausible = fit_calibration(samples, options);
   ASSERT_TRUE(implausible.ok());
   ASSERT_FALSE(implausible.result->issues.empty());
-  EXPECT_EQ(implausible.result->issues.front().code, "FIELD_OUT_OF_RANGE");
+  EXPECT_EQ(implausible.result->issues.front().code, IssueCode::field_out_of_range);
   EXPECT_EQ(implausible.result->verdict, Verdict::marginal);
 }
 
@@ -238,7 +239,7 @@ TEST(Verdict, HighResidualMakesTheVerdictWorse) {
   const auto outcome = fit_calibration(samples, FitOptions{});
   ASSERT_TRUE(outcome.ok());
   bool high = false;
-  for (const auto& issue : outcome.result->issues) high |= issue.code == "HIGH_RESIDUAL";
+  for (const auto& issue : outcome.result->issues) high |= issue.code == IssueCode::high_residual;
   EXPECT_TRUE(high);
   EXPECT_EQ(outcome.result->verdict, Verdict::poor);
 }

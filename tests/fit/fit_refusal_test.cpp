@@ -17,7 +17,7 @@ using testing::Truth;
 void expect_refusal(const FitOutcome& outcome, const std::string& code, const std::string& words) {
   ASSERT_FALSE(outcome.ok());
   ASSERT_TRUE(outcome.refusal);
-  EXPECT_EQ(outcome.refusal->code, code);
+  EXPECT_STREQ(to_string(outcome.refusal->code), code.c_str());
   EXPECT_NE(outcome.refusal->message.find(words), std::string::npos) << outcome.refusal->message;
 }
 
@@ -173,7 +173,7 @@ TEST(NeverNaN, RandomAndDegenerateInputs) {
       EXPECT_LE(r.coverage.fraction, 1.0);
     } else {
       ++refusals;
-      EXPECT_FALSE(outcome.refusal->code.empty());
+      EXPECT_STRNE(to_string(outcome.refusal->code), "UNKNOWN");
       EXPECT_FALSE(outcome.refusal->message.empty());
     }
   }

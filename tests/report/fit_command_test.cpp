@@ -19,6 +19,8 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "magcal/report/report.hpp"
+
 namespace {
 
 using nlohmann::json;
@@ -148,6 +150,91 @@ TEST_F(FitCommand, CkExplorerCaptureFitsGoodByColumnNames) {
   EXPECT_EQ(j.at("units"), "gauss");
   // The magnetometer columns, not the accelerometer's (|a| ~ 1 g): the field is ~0.31 gauss.
   EXPECT_NEAR(j.at("calibration").at("field_radius").get<double>(), 0.31, 0.03);
+}
+
+// Files as people have them: the capture's own header picks its magnetometer columns, behind
+// a logger's metadata lines too, and from a gzip copy.
+TEST_F(FitCommand, CkExplorerCapturePicksTheMagnetometerColumnsByTheirNames) {
+  const std::string capture = slurp(kCkExplorer);
+  const fs::path with_metadata =
+      write_file("qmc.csv", "Fs,50.00\nInitialization time,60\n" + capture);
+  ASSERT_EQ(std::system(("gzip -c " + shell_quote(with_metadata.string()) + " > " +
+                         shell_quote(with_metadata.string() + ".gz"))
+                            .c_str()),
+            0);
+  const RunResult by_columns = run({"--columns", "mx,my,mz", "--units", "gauss", kCkExplorer});
+  ASSERT_EQ(by_columns.exit_status, 0) << by_columns.err;
+  for (const std::string& path :
+       {kCkExplorer, with_metadata.string(), with_metadata.string() + ".gz"}) {
+    const RunResult r = run({"--units", "gauss", path});
+    ASSERT_EQ(r.exit_status, 0) << path << ": " << r.err;
+    EXPECT_EQ(r.out, by_columns.out) << path;
+    EXPECT_EQ(r.err.find("warning"), std::string::npos) << r.err;
+  }
+}
+
+TEST_F(FitCommand, WarnsWhenFittingColumnsNamedLikeTheAccelerometers) {
+  const RunResult r = run({"--columns", "1,2,3", kCkExplorer});
+  EXPECT_NE(r.err.find("warning"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("'ax'"), std::string::npos) << r.err;
+}
+
+TEST_F(FitCommand, ACorruptGzipFileIsAnInputError) {
+  const fs::path path = write_file("broken.csv.gz", std::string("\x1f\x8b\x08\x00garbage", 12));
+  const RunResult r = run({path.string()});
+  EXPECT_EQ(r.exit_status, 2);
+  EXPECT_NE(r.err.find("broken.csv.gz"), std::string::npos) << r.err;
+}
+
+// The prior on the public capture: the full capture's result is the prior, the re-check only
+// sees the samples within 40 deg of one direction; its b must agree with the full fit's.
+TEST_F(FitCommand, APriorFromTheFullCaptureRechecksFromASmallCap) {
+  const RunResult full = run({"--units", "gauss", kCkExplorer});
+  ASSERT_EQ(full.exit_status, 0) << full.err;
+  const fs::path prior = write_file("prior.json", full.out);
+  const json j = json::parse(full.out);
+  Eigen::Matrix3d K;
+  Eigen::Vector3d b;
+  for (int r = 0; r < 3; ++r) {
+    b(r) = j["calibration"]["b"][static_cast<std::size_t>(r)].get<double>();
+    for (int c = 0; c < 3; ++c) {
+      K(r, c) = j["calibration"]["K"][static_cast<std::size_t>(r)][static_cast<std::size_t>(c)]
+                    .get<double>();
+    }
+  }
+  const magcal::report::SampleFile capture = magcal::report::read_sample_path(kCkExplorer, {});
+  const Eigen::Vector3d axis = Eigen::Vector3d(1, 1, 0.3).normalized();
+  std::string cap = "mx,my,mz\n";
+  std::size_t kept = 0;
+  for (const Eigen::Vector3d& m : capture.samples) {
+    if ((K * (m - b)).normalized().dot(axis) < std::cos(40.0 * std::numbers::pi / 180.0)) continue;
+    cap += std::to_string(m.x()) + "," + std::to_string(m.y()) + "," + std::to_string(m.z()) + "\n";
+    ++kept;
+  }
+  ASSERT_GT(kept, 200U);
+  const fs::path cap_file = write_file("cap.csv", cap);
+  const RunResult recheck = run({"--units", "gauss", "--prior", prior.string(), cap_file.string()});
+  ASSERT_EQ(recheck.exit_status, 0) << recheck.err;
+  const json r = json::parse(recheck.out);
+  for (const auto& issue : r["quality"]["issues"]) EXPECT_NE(issue["code"], "PRIOR_MISMATCH");
+  for (std::size_t i = 0; i < 3; ++i) {
+    const double got = r["calibration"]["b"][i].get<double>();
+    const double stddev = r["calibration"]["b_stddev"][i].get<double>();
+    // Same sensor, same samples: within 4 stddevs of the full fit's b.
+    EXPECT_NEAR(got, b(static_cast<Eigen::Index>(i)), 4 * stddev) << "axis " << i;
+    EXPECT_GT(stddev, 0);
+  }
+  EXPECT_NEAR(r["verification"]["radius"].get<double>(), 1.0, kUnitRadiusTolerance);
+}
+
+TEST_F(FitCommand, ABrokenPriorFileIsAnInputError) {
+  const fs::path prior = write_file("prior.json", "{\"calibration\": {\"K\": [1, 2]}}");
+  const RunResult r = run({"--prior", prior.string(), kBazhin});
+  EXPECT_EQ(r.exit_status, 2);
+  EXPECT_NE(r.err.find("--prior"), std::string::npos) << r.err;
+  const RunResult missing = run({"--prior", (dir_ / "none.json").string(), kBazhin});
+  EXPECT_EQ(missing.exit_status, 2);
+  EXPECT_NE(missing.err.find("none.json"), std::string::npos) << missing.err;
 }
 
 TEST_F(FitCommand, StdinGivesTheSameResultAsTheFile) {

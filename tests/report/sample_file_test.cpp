@@ -178,3 +178,119 @@ TEST(ColumnList, SplitsThreeEntries) {
 
 }  // namespace
 }  // namespace magcal::report
+
+namespace magcal::report {
+namespace {
+
+// Files as people have them: loggers' metadata before the header, other sensors' columns,
+// serial-monitor copies, JSON lines.
+TEST(SampleFile, SkipsLoggerMetadataBeforeTheHeaderAndCountsIt) {
+  // The head of the QMC5883L capture that the issue quotes.
+  const std::string text = "Fs,50.00\nInitialization time,60\nmx,my,mz\n1,2,3\n4,5,6\n";
+  const SampleFile plain = read(text);
+  ASSERT_EQ(plain.samples.size(), 2U);
+  EXPECT_EQ(plain.samples[1], Eigen::Vector3d(4, 5, 6));
+  EXPECT_EQ(plain.ignored_lines, 2U);
+  ASSERT_TRUE(plain.header);
+  EXPECT_EQ(plain.header->front(), "mx");
+  const SampleFile by_name = read(text, {"mz", "my", "mx"});
+  ASSERT_EQ(by_name.samples.size(), 2U);
+  EXPECT_EQ(by_name.samples[0], Eigen::Vector3d(3, 2, 1));
+}
+
+TEST(SampleFile, PicksTheMagnetometerColumnsByTheirNames) {
+  const std::vector<ReadCase> cases = {
+      {"ax..mz", "ax,ay,az,gx,gy,gz,mx,my,mz\n1,2,3,4,5,6,7,8,9\n", {}, {{7, 8, 9}}},
+      {"mag_x", "time,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z\n0,1,2,3,4,5,6\n", {}, {{4, 5, 6}}},
+      {"magX", "t magX magY magZ\n0 4 5 6\n", {}, {{4, 5, 6}}},
+      {"Mx", "Ax,Ay,Az,Mx,My,Mz\n1,2,3,4,5,6\n", {}, {{4, 5, 6}}},
+      {"order in the header does not matter", "mz,my,mx\n3,2,1\n", {}, {{1, 2, 3}}},
+      {"compass_x with a suffix",
+       "compass_x_raw,compass_y_raw,compass_z_raw\n1,2,3\n",
+       {},
+       {{1, 2, 3}}},
+      {"no magnetometer names: the first three numbers", "t,x,y,z\n0,1,2,3\n", {}, {{0, 1, 2}}},
+  };
+  for (const ReadCase& c : cases) {
+    const SampleFile file = read(c.text, c.columns);
+    EXPECT_EQ(file.samples, c.expected) << c.legend;
+    EXPECT_TRUE(file.warnings.empty()) << c.legend;
+  }
+}
+
+TEST(SampleFile, RecognisesMagnetometerNamesAndNotOthers) {
+  for (const char* name : {"mx", "MX", "mag_x", "magX", "Mag.X", "magnetometer_x", "compass-x",
+                           "hx", "x_mag", "mx_raw", "magx_uT"}) {
+    EXPECT_TRUE(is_magnetometer_name(name, 0)) << name;
+  }
+  for (const char* name : {"x", "ax", "gx", "acc_x", "gyro_x", "max", "my", "time", "mxy"}) {
+    EXPECT_FALSE(is_magnetometer_name(name, 0)) << name;
+  }
+  EXPECT_TRUE(is_magnetometer_name("mag_z", 2));
+}
+
+TEST(SampleFile, WarnsWhenTheFittedColumnsAreNamedLikeAnotherSensors) {
+  const SampleFile by_default = read("ax,ay,az,temp\n1,2,3,20\n");
+  ASSERT_EQ(by_default.warnings.size(), 1U);
+  EXPECT_NE(by_default.warnings[0].find("'ax'"), std::string::npos) << by_default.warnings[0];
+  const SampleFile by_index = read("t,gyro_x,gyro_y,gyro_z\n0,1,2,3\n", {"2", "3", "4"});
+  ASSERT_EQ(by_index.warnings.size(), 1U);
+  EXPECT_NE(by_index.warnings[0].find("gyro_x"), std::string::npos);
+  EXPECT_TRUE(read("mx,my,mz\n1,2,3\n").warnings.empty());
+}
+
+TEST(SampleFile, ReadsArduinoSerialMonitorCopiesAndMotionCalRawLines) {
+  const std::vector<ReadCase> cases = {
+      {"timestamps", "12:01:02.345 -> 1,2,3\n12:01:02.365 -> 4,5,6\n", {}, {{1, 2, 3}, {4, 5, 6}}},
+      {"timestamped header", "12:01:02.300 -> mx,my,mz\n12:01:02.345 -> 1,2,3\n", {}, {{1, 2, 3}}},
+      {"MotionCal Raw: the magnetometer is fields 7-9",
+       "Raw:10,20,8192,0,-1,2,-51,203,-412\nUni:0.01,0.02,9.8,0,0,0,-5.1,20.3,-41.2\n"
+       "Raw:11,21,8190,1,0,2,-52,204,-410\n",
+       {},
+       {{-51, 203, -412}, {-52, 204, -410}}},
+      {"MotionCal Raw with timestamps",
+       "09:00:00.000 -> Raw:1,2,3,4,5,6,7,8,9\n09:00:00.020 -> Cal1:0,0,0,0,0,0,0,0,0,0\n",
+       {},
+       {{7, 8, 9}}},
+  };
+  for (const ReadCase& c : cases) {
+    EXPECT_EQ(read(c.text, c.columns).samples, c.expected) << c.legend;
+  }
+  EXPECT_EQ(read(cases[2].text).ignored_lines, 1U);
+}
+
+TEST(SampleFile, ReadsJsonLines) {
+  const std::vector<ReadCase> cases = {
+      {"flat keys",
+       "{\"t\": 1, \"mx\": 1, \"my\": 2, \"mz\": 3}\n{\"mx\":4,\"my\":5,\"mz\":6}\n",
+       {},
+       {{1, 2, 3}, {4, 5, 6}}},
+      {"array under mag", "{\"acc\": [0, 0, 1], \"mag\": [1.5, -2, 3]}\n", {}, {{1.5, -2, 3}}},
+      {"object under magnetometer",
+       "{\"magnetometer\": {\"x\": 1, \"y\": 2, \"z\": 3}}\n",
+       {},
+       {{1, 2, 3}}},
+      {"keys named by --columns",
+       "{\"bx\": 1, \"by\": 2, \"bz\": 3}\n",
+       {"bx", "by", "bz"},
+       {{1, 2, 3}}},
+      {"nested keys named by --columns",
+       "{\"imu\": {\"m\": {\"x\": 1, \"y\": 2, \"z\": 3}}}\n",
+       {"imu.m.x", "imu.m.y", "imu.m.z"},
+       {{1, 2, 3}}},
+  };
+  for (const ReadCase& c : cases) {
+    EXPECT_EQ(read(c.text, c.columns).samples, c.expected) << c.legend;
+  }
+  EXPECT_THROW(read("{\"ax\": 1, \"ay\": 2, \"az\": 3}\n"), SampleFileError);
+  EXPECT_THROW(read("{\"mx\": 1, \"my\": 2, \"mz\": 3}\n{\"mx\": 1, \"my\": \"two\"}\n"),
+               SampleFileError);
+  const SampleFile skipped =
+      read("{\"mx\": 1, \"my\": 2, \"mz\": 3}\n{broken\n{\"mx\": null, \"my\": 2, \"mz\": 3}\n", {},
+           true);
+  EXPECT_EQ(skipped.samples.size(), 1U);
+  EXPECT_EQ(skipped.skipped_lines, 2U);
+}
+
+}  // namespace
+}  // namespace magcal::report

@@ -58,8 +58,22 @@ struct Coverage {
   std::vector<bool> hit;  // per region, index as region_of_direction()
 };
 
+// Why a fit is not `good`, or something worth saying about it. Spelled UPPER_SNAKE only in the
+// JSON (to_string); the rules behind each are the table in fit/README.md, "Verdict".
+enum class IssueCode {
+  low_coverage,        // LOW_COVERAGE
+  near_planar,         // NEAR_PLANAR
+  high_residual,       // HIGH_RESIDUAL
+  weak_determination,  // WEAK_DETERMINATION
+  many_outliers,       // MANY_OUTLIERS
+  ill_conditioned,     // ILL_CONDITIONED
+  field_out_of_range,  // FIELD_OUT_OF_RANGE
+  model_reduced,       // MODEL_REDUCED: auto chose a simpler model (informational)
+  prior_mismatch,      // PRIOR_MISMATCH: the samples do not fit the prior's K any more
+};
+
 struct Issue {
-  std::string code;     // stable, UPPER_SNAKE, e.g. "LOW_COVERAGE"
+  IssueCode code;
   std::string message;  // one sentence for a person
 };
 
@@ -91,8 +105,17 @@ struct FitResult {
 };
 
 // A fit that cannot be made: too few samples, degenerate geometry, not an ellipsoid, ...
+enum class RefusalCode {
+  too_few_samples,      // TOO_FEW_SAMPLES
+  non_finite_input,     // NON_FINITE_INPUT
+  degenerate_geometry,  // DEGENERATE_GEOMETRY
+  not_an_ellipsoid,     // NOT_AN_ELLIPSOID
+  numerical_failure,    // NUMERICAL_FAILURE
+  invalid_option,       // INVALID_OPTION
+};
+
 struct FitRefusal {
-  std::string code;     // e.g. "TOO_FEW_SAMPLES", "DEGENERATE_GEOMETRY", "NOT_AN_ELLIPSOID"
+  RefusalCode code = RefusalCode::numerical_failure;
   std::string message;  // names the problem for a person
 };
 
@@ -106,6 +129,24 @@ struct FitOutcome {
 // Never returns NaN or Inf in a result. Refusal codes: TOO_FEW_SAMPLES, NON_FINITE_INPUT,
 // DEGENERATE_GEOMETRY, NOT_AN_ELLIPSOID, NUMERICAL_FAILURE. Samples needed: min_samples(model).
 FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const FitOptions& options);
+
+// An earlier full calibration kept for a quick re-check: its K is held and only b and the
+// field scale are fitted (an autopilot's in-flight offset learning does the same), so a small
+// rotation suffices. Its uncertainty is carried into the result.
+struct Prior {
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();     // the earlier K (any form)
+  Eigen::Matrix3d K_stddev = Eigen::Matrix3d::Zero();  // its stddev, per entry
+  double target_field = 1;  // the earlier fit's target: |K (m - b)| = target_field
+  double noise_sigma = 0;   // the earlier fit's noise, input units (0: not known)
+};
+
+// Fits b and the field scale with K's shape taken from `prior` (fit/README.md, "Prior").
+// options.model and options.form are not used: the result's model is `full` when the prior's K
+// is not diagonal, and its form the prior's. K = prior.K * (options.field or 1) / (fitted scale *
+// prior.target_field). A PRIOR_MISMATCH issue (verdict poor) says the samples do not lie on the
+// prior's ellipsoid shape any more (the soft iron changed): refit from a full rotation.
+FitOutcome fit_with_prior(const std::vector<Eigen::Vector3d>& samples, const Prior& prior,
+                          const FitOptions& options);
 
 // Fewest samples fit_calibration accepts for a model (automatic: the offset model's minimum).
 std::size_t min_samples(Model model);
@@ -131,6 +172,8 @@ Coverage compute_coverage(const std::vector<Eigen::Vector3d>& samples,
 const char* to_string(Model model);
 const char* to_string(Form form);
 const char* to_string(Verdict verdict);
+const char* to_string(IssueCode code);    // "LOW_COVERAGE", ...
+const char* to_string(RefusalCode code);  // "TOO_FEW_SAMPLES", ...
 std::optional<Model> parse_model(const std::string& text);
 std::optional<Form> parse_form(const std::string& text);
 

@@ -9,6 +9,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <Eigen/Core>
@@ -86,6 +87,11 @@ struct SampleFileOptions {
 struct SampleFile {
   std::vector<Eigen::Vector3d> samples;
   std::size_t skipped_lines = 0;
+  // Lines before the header with fewer than three numbers (a logger's "Fs,50.00"), and tagged
+  // serial-monitor records other than "Raw:" (MotionCal's "Uni:", "Cal1:"): read past, counted.
+  std::size_t ignored_lines = 0;
+  // For a person, e.g. the fitted columns are named like an accelerometer's.
+  std::vector<std::string> warnings;
   std::optional<std::vector<std::string>> header;  // header names when a header line was found
   std::array<std::size_t, 3> columns{0, 1, 2};     // 0-based columns the samples were taken from
 };
@@ -106,14 +112,34 @@ class SampleFileError : public std::runtime_error {
 //
 // Rules:
 // - A separator is a run of spaces/tabs holding at most one comma; "1,,3" has an empty field 2.
-// - The header is the first non-comment line when none of its fields is a number; its names are
-//   kept. Selecting columns by name requires it.
-// - Default columns: the first three fields that are numbers on the first data line.
+// - Before the header or the first data line, a line with fewer than three numbers is metadata
+//   (a logger's "Fs,50.00", "Initialization time,60"): counted in ignored_lines.
+// - The header is the first such line none of whose fields is a number; its names are kept.
+//   Selecting columns by name requires it.
+// - Default columns: the header's magnetometer columns when it names them (mx/my/mz, mag_x,
+//   magX, Mx, MagX, compass_x, ...; see is_magnetometer_name), else the first three fields that
+//   are numbers on the first data line. A warning when a fitted column is named like another
+//   sensor's (ax, gyro_x, ...).
+// - An Arduino serial-monitor timestamp "12:01:02.345 -> " before a line is dropped. A line
+//   "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" (the PJRC MotionCal serial format) is a sample of its
+//   fields 7-9; other tagged lines ("Uni:", "Cal1:") are counted in ignored_lines.
+// - A line starting with '{' is a JSON object: the three values are the keys named by
+//   `columns`, else magnetometer-named keys ("mx", "mag_x", ...), else an array of three or an
+//   object {x, y, z} under "mag", "magnetometer", "compass" or "m".
 // - Malformed (an error naming the line, or skipped and counted with skip_bad): a selected field
 //   missing, empty, not a number, out of range, NaN or Inf. Fields not selected are not checked.
 // - An unknown column name or a bad column spec is an error even with skip_bad (line 0, or the
 //   header's line), listing the header's names.
 SampleFile read_sample_file(std::istream& in, const SampleFileOptions& options);
+// The same over text already in memory.
+SampleFile read_sample_text(std::string_view text, const SampleFileOptions& options);
+// Reads the file at `path` (gzip-compressed when the name ends in ".gz"); throws
+// SampleFileError (line 0) when it cannot be opened or decompressed.
+SampleFile read_sample_path(const std::string& path, const SampleFileOptions& options);
+
+// True for a column name that says magnetometer axis `axis` (0 x, 1 y, 2 z), ignoring case and
+// '_', '.', '-', ' ': mx, magx, mag_x, magnetometer_x, compass_x, hx, x_mag, mx_raw, ...
+bool is_magnetometer_name(std::string_view name, int axis);
 
 // Splits "a,b,c" into the three column specs of SampleFileOptions::columns; throws
 // std::invalid_argument unless there are exactly three non-empty entries.

@@ -1,0 +1,50 @@
+// Steps of fit_calibration shared with the prior fit (fit_prior.cpp). Internal to magcal_fit.
+#pragma once
+
+#include <optional>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "magcal/fit/fit.hpp"
+#include "verdict.hpp"
+
+namespace magcal::fit::detail {
+
+// One fitted model with what its verdict was made from.
+struct ModelFit {
+  FitResult result;
+  VerdictFacts facts;
+};
+
+// Robust fit, jackknife, verification and verdict of one model (not automatic); nullopt with
+// `refusal` set when it cannot be made.
+std::optional<ModelFit> fit_single_model(const std::vector<Eigen::Vector3d>& samples, Model model,
+                                         const FitOptions& options, FitRefusal& refusal);
+
+// condition_number and relative_stddev of a result whose K, K_stddev, b_stddev and
+// field_radius are set.
+void shape_of(FitResult& r);
+
+// verification, uncalibrated and coverage of r's inliers under r.K, r.b; returns the
+// planarity (thinnest / widest spread of the calibrated samples), nullopt when the sphere fit
+// fails.
+std::optional<double> verify(const std::vector<Eigen::Vector3d>& samples, FitResult& r);
+
+VerdictFacts facts_of(const FitResult& r, double planarity, int replicate_failures,
+                      FitOptions::Units units);
+
+// The input checks of fit_calibration: too few samples, NaN/Inf, a line or a plane.
+std::optional<FitRefusal> check_input(const std::vector<Eigen::Vector3d>& samples, Model model);
+
+// Nested-model test: the largest distance, in the reference's jackknife stddevs, between a
+// simpler model's b, K and field_radius and the reference's.
+double nested_distance(const FitResult& simpler, const FitResult& reference);
+
+// The automatic model's nested-test limit (kNestedZ), also used for a prior's shape.
+double nested_limit();
+
+// No NaN or Inf anywhere in the result.
+bool result_is_finite(const FitResult& r);
+
+}  // namespace magcal::fit::detail

@@ -1,0 +1,196 @@
+// fit_with_prior: b and the field scale under an earlier calibration's K (fit/README.md,
+// "Prior"). The samples are mapped by the prior's K onto what should be a sphere; the sphere's
+// centre and radius are fitted with the offset model's machinery (robust loop, jackknife), and
+// mapped back. The prior's own stddev is carried into b by its sensitivity.
+#include <algorithm>
+#include <cmath>
+#include <string>
+#include <utility>
+
+#include <Eigen/Dense>
+
+#include "fit_internal.hpp"
+#include "magcal/fit/fit.hpp"
+#include "sphere_internal.hpp"
+#include "verdict.hpp"
+
+namespace magcal::fit {
+namespace {
+
+// The samples mapped by the prior need at most this much more noise than the earlier fit had
+// (in input units) before the prior is called stale: the same sensor in the same place keeps its
+// noise, a changed soft iron shows up as misfit far above it (1.5: noise estimates of small
+// caps scatter by ~10-20 %).
+constexpr double kPriorNoiseRatio = 1.5;
+
+bool is_upper_triangular(const Eigen::Matrix3d& K) {
+  return K(1, 0) == 0 && K(2, 0) == 0 && K(2, 1) == 0;
+}
+
+bool is_symmetric(const Eigen::Matrix3d& K) {
+  return (K - K.transpose()).cwiseAbs().maxCoeff() <= 1e-9 * K.cwiseAbs().maxCoeff();
+}
+
+std::optional<FitRefusal> check_prior(const Prior& prior) {
+  const auto invalid = [](std::string why) {
+    return FitRefusal{RefusalCode::invalid_option, "the prior " + std::move(why)};
+  };
+  if (!prior.K.allFinite() || !prior.K_stddev.allFinite() || !std::isfinite(prior.target_field) ||
+      !std::isfinite(prior.noise_sigma)) {
+    return invalid("holds a number that is not finite");
+  }
+  if (!(prior.target_field > 0)) return invalid("has a target field that is not positive");
+  if ((prior.K_stddev.array() < 0).any() || prior.noise_sigma < 0) {
+    return invalid("has a negative stddev");
+  }
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(prior.K);
+  const Eigen::Vector3d singular = svd.singularValues();
+  if (!(singular(2) > 1e-12 * singular(0)) || !(singular(0) > 0)) {
+    return invalid("K is singular");
+  }
+  return std::nullopt;
+}
+
+// Linear least-squares sphere centre of L m over the inliers, mapped back to input units:
+// the quantity whose sensitivity to the prior's K is taken (the same estimator on both sides of
+// a difference, so only the K perturbation shows).
+std::optional<Eigen::Vector3d> centre_under(const std::vector<Eigen::Vector3d>& samples,
+                                            const std::vector<bool>& inlier,
+                                            const Eigen::Matrix3d& L) {
+  const auto sphere = detail::fit_sphere_of(samples, &inlier, L, Eigen::Vector3d::Zero());
+  if (!sphere) return std::nullopt;
+  return L.inverse() * sphere->sphere.center;
+}
+
+// Stddev of b caused by the prior's K stddev: b's change when each independent entry of K moves
+// by its stddev, added in quadrature (entries taken as independent).
+Eigen::Vector3d prior_b_stddev(const std::vector<Eigen::Vector3d>& samples,
+                               const std::vector<bool>& inlier, const Prior& prior) {
+  const Eigen::Matrix3d L = prior.K / prior.target_field;
+  const auto base = centre_under(samples, inlier, L);
+  Eigen::Vector3d variance = Eigen::Vector3d::Zero();
+  if (!base) return variance;
+  const bool symmetric = is_symmetric(prior.K);
+  for (int row = 0; row < 3; ++row) {
+    for (int col = symmetric ? row : 0; col < 3; ++col) {
+      const double step = prior.K_stddev(row, col);
+      if (!(step > 0)) continue;
+      Eigen::Matrix3d K = prior.K;
+      K(row, col) += step;
+      if (symmetric) K(col, row) = K(row, col);
+      const auto moved = centre_under(samples, inlier, K / prior.target_field);
+      if (moved) variance += (*moved - *base).cwiseAbs2();
+    }
+  }
+  return variance.cwiseSqrt();
+}
+
+}  // namespace
+
+FitOutcome fit_with_prior(const std::vector<Eigen::Vector3d>& samples, const Prior& prior,
+                          const FitOptions& options) {
+  FitOutcome outcome;
+  if (options.field && !(*options.field > 0 && std::isfinite(*options.field))) {
+    outcome.refusal =
+        FitRefusal{RefusalCode::invalid_option, "the target field must be a positive number"};
+    return outcome;
+  }
+  if (auto refusal = check_prior(prior)) {
+    outcome.refusal = std::move(refusal);
+    return outcome;
+  }
+  if (auto refusal = detail::check_input(samples, Model::offset)) {
+    outcome.refusal = std::move(refusal);
+    return outcome;
+  }
+  // y = L m lies on a sphere of radius s around L b when the prior's shape still holds.
+  const Eigen::Matrix3d L = prior.K / prior.target_field;
+  std::vector<Eigen::Vector3d> mapped(samples.size());
+  for (std::size_t i = 0; i < samples.size(); ++i) mapped[i] = L * samples[i];
+  FitOptions sphere_options = options;
+  sphere_options.field.reset();
+  sphere_options.units = FitOptions::Units::unknown;
+  sphere_options.form = Form::symmetric;
+  FitRefusal refusal;
+  const auto sphere = detail::fit_single_model(mapped, Model::offset, sphere_options, refusal);
+  if (!sphere) {
+    outcome.refusal = refusal;
+    return outcome;
+  }
+  const FitResult& y = sphere->result;
+  const double scale = y.field_radius;  // s, in the prior's calibrated units (1 = unchanged)
+  const double target = options.field.value_or(1.0);
+  const Eigen::Matrix3d L_inverse = L.inverse();
+
+  FitResult r;
+  r.model = Model::full;
+  r.form = is_upper_triangular(prior.K) && !is_symmetric(prior.K) ? Form::upper : Form::symmetric;
+  r.K = prior.K * (target / (prior.target_field * scale));
+  r.b = L_inverse * y.b;
+  r.target_field = target;
+  r.inlier = y.inlier;
+  r.samples_total = samples.size();
+  r.samples_used = y.samples_used;
+  r.outliers = y.outliers;
+  r.jackknife_groups = y.jackknife_groups;
+  const Eigen::Matrix3d A = r.K.transpose() * r.K / (target * target);
+  r.field_radius = std::pow(A.determinant(), -1.0 / 6.0);
+  // One unit of y is field_radius / scale input units (the mean semi-axis).
+  const double input_per_y = r.field_radius / scale;
+  r.noise_sigma = y.noise_sigma * input_per_y;
+
+  // Stddevs: the sphere fit's jackknife mapped back (entries taken as independent), and the
+  // prior's own, in quadrature.
+  const Eigen::Vector3d data_b = (L_inverse.cwiseAbs2() * y.b_stddev.cwiseAbs2()).cwiseSqrt();
+  const Eigen::Vector3d from_prior = prior_b_stddev(samples, r.inlier, prior);
+  r.b_stddev = (data_b.cwiseAbs2() + from_prior.cwiseAbs2()).cwiseSqrt();
+  const double scale_share = y.field_radius_stddev / scale;
+  const double k_factor = target / (prior.target_field * scale);
+  r.K_stddev =
+      ((prior.K_stddev * k_factor).cwiseAbs2() + (r.K * scale_share).cwiseAbs2()).cwiseSqrt();
+  r.field_radius_stddev = r.field_radius * scale_share;
+  detail::shape_of(r);
+  const std::optional<double> planarity = detail::verify(samples, r);
+  if (!planarity) {
+    outcome.refusal =
+        FitRefusal{RefusalCode::numerical_failure, "the verification sphere fit failed"};
+    return outcome;
+  }
+  const detail::VerdictFacts facts =
+      detail::facts_of(r, *planarity, sphere->facts.replicate_failures, options.units);
+  detail::judge(facts, r);
+
+  // Is the prior's shape still right? The noise the sphere needs against the earlier fit's, and
+  // a free ellipsoid in the mapped coordinates against the sphere (the nested-model test).
+  std::string stale;
+  if (prior.noise_sigma > 0 && r.noise_sigma > kPriorNoiseRatio * prior.noise_sigma) {
+    stale = "the samples scatter about the prior's shape with noise " +
+            std::to_string(r.noise_sigma) + " against the earlier " +
+            std::to_string(prior.noise_sigma);
+  } else if (samples.size() >= min_samples(Model::full)) {
+    FitRefusal ignored;
+    const auto free = detail::fit_single_model(mapped, Model::full, sphere_options, ignored);
+    if (free) {
+      const double distance = detail::nested_distance(y, free->result);
+      if (distance > detail::nested_limit()) {
+        stale = "a free ellipsoid differs from the prior's shape by " + std::to_string(distance) +
+                " of its stddevs";
+      }
+    }
+  }
+  if (!stale.empty()) {
+    r.verdict = Verdict::poor;
+    r.issues.push_back({IssueCode::prior_mismatch,
+                        stale + ": the soft iron has changed since the prior; calibrate again "
+                                "from a full rotation"});
+  }
+  if (!detail::result_is_finite(r)) {
+    outcome.refusal =
+        FitRefusal{RefusalCode::numerical_failure, "the fit produced a non-finite number"};
+    return outcome;
+  }
+  outcome.result = std::move(r);
+  return outcome;
+}
+
+}  // namespace magcal::fit

@@ -1,0 +1,136 @@
+// The verdict rules as one table, row for row the table in fit/README.md, "Verdict".
+#include "verdict.hpp"
+
+#include <array>
+#include <cstdio>
+#include <limits>
+#include <string>
+
+namespace magcal::fit::detail {
+namespace {
+
+// Thresholds, with the reasons given in fit/README.md.
+constexpr double kCoverageMarginal = 0.50;  // share of the 100 equal-area regions
+constexpr double kCoveragePoor = 0.25;
+constexpr double kPlanarityPoor = 0.10;     // thinnest / widest spread of calibrated samples
+constexpr double kResidualMarginal = 0.05;  // verification radius_std / target radius
+constexpr double kResidualPoor = 0.10;
+constexpr double kDeterminationPoor = 0.05;
+constexpr double kOutliersMarginal = 0.10;  // outlier share
+constexpr double kOutliersPoor = 0.25;
+constexpr double kConditionMarginal = 3.0;  // ellipsoid axis ratio
+// Earth's field at the surface: the World Magnetic Model 2020 total intensity ranges from about
+// 22 uT (South Atlantic Anomaly) to 67 uT (near the magnetic poles).
+constexpr double kEarthFieldMinMicrotesla = 22.0;
+constexpr double kEarthFieldMaxMicrotesla = 67.0;
+// A threshold a rule does not have (no marginal or no poor level).
+constexpr double kNever = std::numeric_limits<double>::max();
+
+std::string fixed(double value, int decimals) {
+  char buffer[64];
+  std::snprintf(buffer, sizeof buffer, "%.*f", decimals, value);
+  return buffer;
+}
+
+// One row: a measure where larger is worse, the levels at which it is marginal and poor
+// (strictly above), and the sentence for a person.
+struct Rule {
+  IssueCode code;
+  double (*measure)(const VerdictFacts&);
+  double marginal_above;
+  double poor_above;
+  std::string (*message)(const VerdictFacts&);
+};
+
+// A replicate that gave no ellipsoid makes the determination poor whatever the spread.
+double determination(const VerdictFacts& f) {
+  return f.replicate_failures > 0 ? kNever : f.relative_stddev;
+}
+
+// How far outside Earth's range the field is, as a ratio (1 = at the edge); 0 when not known.
+double field_excess(const VerdictFacts& f) {
+  if (!f.field_ut) return 0;
+  return std::max(kEarthFieldMinMicrotesla / *f.field_ut, *f.field_ut / kEarthFieldMaxMicrotesla);
+}
+
+// Smaller is worse for coverage and planarity, so the table holds their negatives.
+const std::array<Rule, 7> kRules{{
+    {IssueCode::low_coverage, [](const VerdictFacts& f) { return -f.coverage; }, -kCoverageMarginal,
+     -kCoveragePoor,
+     [](const VerdictFacts& f) {
+       return "samples cover " + fixed(100 * f.coverage, 0) +
+              " % of the sphere of directions; turn the sensor through more orientations";
+     }},
+    {IssueCode::near_planar, [](const VerdictFacts& f) { return -f.planarity; }, -kPlanarityPoor,
+     -kPlanarityPoor,
+     [](const VerdictFacts& f) {
+       return "the calibrated samples are nearly flat (thickness " + fixed(f.planarity, 3) +
+              " of their width): the sensor was turned about one axis only";
+     }},
+    {IssueCode::high_residual, [](const VerdictFacts& f) { return f.residual; }, kResidualMarginal,
+     kResidualPoor,
+     [](const VerdictFacts& f) {
+       return "calibrated samples scatter by " + fixed(f.residual, 3) +
+              " of the field radius around the sphere: noisy data or a field that changed "
+              "during the capture";
+     }},
+    {IssueCode::weak_determination, determination, kDeterminationMarginal, kDeterminationPoor,
+     [](const VerdictFacts& f) {
+       if (f.replicate_failures > 0) {
+         return std::to_string(f.replicate_failures) +
+                " of the jackknife subsets give no ellipsoid: the samples only barely determine "
+                "the calibration";
+       }
+       return "the calibration is uncertain by up to " + fixed(100 * f.relative_stddev, 1) +
+              " % of its size (jackknife)";
+     }},
+    {IssueCode::many_outliers, [](const VerdictFacts& f) { return f.outlier_share; },
+     kOutliersMarginal, kOutliersPoor,
+     [](const VerdictFacts& f) {
+       return fixed(100 * f.outlier_share, 1) +
+              " % of the samples lie off the ellipsoid and were left out";
+     }},
+    {IssueCode::ill_conditioned, [](const VerdictFacts& f) { return f.condition_number; },
+     kConditionMarginal, kNever,
+     [](const VerdictFacts& f) {
+       return "the ellipsoid's axes differ by a factor " + fixed(f.condition_number, 1) +
+              ": soft iron this strong is unusual; check for magnetised parts next to the sensor";
+     }},
+    {IssueCode::field_out_of_range, field_excess, 1.0, kNever,
+     [](const VerdictFacts& f) {
+       return "the fitted field is " + fixed(f.field_ut.value_or(0), 1) + " uT, outside Earth's " +
+              fixed(kEarthFieldMinMicrotesla, 0) + "-" + fixed(kEarthFieldMaxMicrotesla, 0) +
+              " uT: a wrong unit or a disturbed site";
+     }},
+}};
+
+}  // namespace
+
+std::optional<double> microtesla_per_unit(FitOptions::Units units) {
+  switch (units) {
+    case FitOptions::Units::microtesla:
+      return 1.0;
+    case FitOptions::Units::gauss:
+      return 100.0;  // 1 G = 100 uT
+    case FitOptions::Units::milligauss:
+      return 0.1;  // 1 mG = 0.1 uT
+    case FitOptions::Units::counts:
+    case FitOptions::Units::unknown:
+      break;
+  }
+  return std::nullopt;
+}
+
+void judge(const VerdictFacts& facts, FitResult& result) {
+  result.verdict = Verdict::good;
+  result.issues.clear();
+  for (const Rule& rule : kRules) {
+    const double value = rule.measure(facts);
+    if (!(value > rule.marginal_above)) continue;
+    const Verdict severity = value > rule.poor_above ? Verdict::poor : Verdict::marginal;
+    if (static_cast<int>(severity) > static_cast<int>(result.verdict)) result.verdict = severity;
+    result.issues.push_back({rule.code, rule.message(facts)});
+  }
+}
+
+}  // namespace magcal::fit::detail

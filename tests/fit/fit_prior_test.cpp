@@ -1,0 +1,134 @@
+// fit_with_prior: a quick re-check from a small rotation keeps K from an earlier full-sphere
+// calibration and refits b. Thesis truth; the prior is what fit_calibration made of a full
+// sphere, so it carries real (not invented) stddevs.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "fit_test_support.hpp"
+#include "magcal/fit/fit.hpp"
+
+namespace magcal::fit {
+namespace {
+
+using testing::DirectionSpec;
+using testing::generate_samples;
+using testing::Truth;
+
+// Target: a 30 deg cap with a full-sphere prior, sigma 1, N 1e4: db <= 1 count (median).
+constexpr double kPriorCapOffsetTarget = 1.0;
+// Honest stddevs: median |z| of b near 0.674; the band allows the scatter of a median of
+// 3 * 25 values and the prior's entries taken as independent (conservative).
+constexpr double kMedianAbsZMin = 0.4;
+constexpr double kMedianAbsZMax = 1.3;
+constexpr int kSeeds = 25;
+
+Prior prior_from_full_sphere(const Truth& truth, std::uint64_t seed) {
+  FitOptions options;
+  options.model = Model::full;
+  const FitOutcome full = fit_calibration(generate_samples(truth, 20000, 1.0, seed), options);
+  EXPECT_TRUE(full.ok());
+  Prior prior;
+  prior.K = full.result->K;
+  prior.K_stddev = full.result->K_stddev;
+  prior.target_field = full.result->target_field;
+  prior.noise_sigma = full.result->noise_sigma;
+  return prior;
+}
+
+std::vector<Eigen::Vector3d> small_cap(const Truth& truth, double half_angle_deg, std::size_t count,
+                                       std::uint64_t seed) {
+  DirectionSpec directions;
+  directions.cap_half_angle_deg = half_angle_deg;
+  directions.cap_axis = {1, 1, 0.3};
+  return generate_samples(truth, count, 1.0, seed, directions);
+}
+
+double median(std::vector<double> values) {
+  std::sort(values.begin(), values.end());
+  return values[values.size() / 2];
+}
+
+bool has_issue(const FitResult& r, IssueCode code) {
+  return std::any_of(r.issues.begin(), r.issues.end(),
+                     [code](const Issue& issue) { return issue.code == code; });
+}
+
+TEST(Prior, AThirtyDegreeCapWithAFullSpherePriorFindsTheOffsetWithinOneCount) {
+  std::vector<double> db, abs_z;
+  int mismatches = 0;
+  for (int seed = 0; seed < kSeeds; ++seed) {
+    // A new hard-iron offset since the prior (a part was moved), the same soft iron.
+    Truth now;
+    now.b += Eigen::Vector3d(12.0, -7.5, 4.0);
+    const Prior prior = prior_from_full_sphere(Truth{}, 500 + static_cast<std::uint64_t>(seed));
+    const auto samples = small_cap(now, 30, 10000, 800 + static_cast<std::uint64_t>(seed));
+    const FitOutcome outcome = fit_with_prior(samples, prior, FitOptions{});
+    ASSERT_TRUE(outcome.ok()) << "seed " << seed;
+    const FitResult& r = *outcome.result;
+    db.push_back((r.b - now.b).norm());
+    for (int i = 0; i < 3; ++i) abs_z.push_back(std::abs(r.b(i) - now.b(i)) / r.b_stddev(i));
+    if (has_issue(r, IssueCode::prior_mismatch)) ++mismatches;
+    // |K (m - b)| = 1 on the calibrated samples.
+    EXPECT_NEAR(r.verification.radius, 1.0, 0.01);
+  }
+  std::printf(
+      "[prior] 30 deg cap, sigma 1, N 1e4: median db %.3f counts, median |z| %.2f, "
+      "mismatch %d/%d\n",
+      median(db), median(abs_z), mismatches, kSeeds);
+  EXPECT_LE(median(db), kPriorCapOffsetTarget);
+  EXPECT_GE(median(abs_z), kMedianAbsZMin);
+  EXPECT_LE(median(abs_z), kMedianAbsZMax);
+  // A right prior is called stale in at most a few percent of fits (the nested test's level).
+  EXPECT_LE(mismatches, 2);
+}
+
+TEST(Prior, AFieldOfAnotherStrengthIsFittedAsTheScale) {
+  Truth weaker;
+  weaker.K = Truth{}.K / 0.8;  // the field is 80 % of the prior's: raw samples shrink
+  const Prior prior = prior_from_full_sphere(Truth{}, 41);
+  const FitOutcome outcome = fit_with_prior(small_cap(weaker, 45, 10000, 42), prior, FitOptions{});
+  ASSERT_TRUE(outcome.ok());
+  EXPECT_NEAR(outcome.result->verification.radius, 1.0, 0.01);
+  EXPECT_LT((outcome.result->K - weaker.K).norm() / weaker.K.norm(), 0.02);
+  EXPECT_FALSE(has_issue(*outcome.result, IssueCode::prior_mismatch));
+}
+
+TEST(Prior, AChangedSoftIronIsDetectedAndReported) {
+  int detected = 0;
+  for (int seed = 0; seed < 10; ++seed) {
+    Truth changed;
+    // 15 % more sensitivity along y, 5 % shear: a magnetised part moved next to the sensor.
+    Eigen::Matrix3d distortion;
+    distortion << 1, 0.05, 0, 0, 1.15, 0, 0, 0, 1;
+    changed.K = distortion * Truth{}.K;
+    const Prior prior = prior_from_full_sphere(Truth{}, 60 + static_cast<std::uint64_t>(seed));
+    const FitOutcome outcome = fit_with_prior(
+        small_cap(changed, 60, 10000, 70 + static_cast<std::uint64_t>(seed)), prior, FitOptions{});
+    ASSERT_TRUE(outcome.ok());
+    if (has_issue(*outcome.result, IssueCode::prior_mismatch)) {
+      ++detected;
+      EXPECT_EQ(outcome.result->verdict, Verdict::poor);
+    }
+  }
+  EXPECT_EQ(detected, 10);
+}
+
+TEST(Prior, ABrokenPriorIsRefused) {
+  const auto samples = small_cap(Truth{}, 30, 1000, 3);
+  Prior singular;
+  singular.K = Eigen::Matrix3d::Zero();
+  const FitOutcome outcome = fit_with_prior(samples, singular, FitOptions{});
+  ASSERT_FALSE(outcome.ok());
+  EXPECT_EQ(outcome.refusal->code, RefusalCode::invalid_option);
+  Prior negative;
+  negative.K_stddev(0, 0) = -1;
+  EXPECT_FALSE(fit_with_prior(samples, negative, FitOptions{}).ok());
+  EXPECT_FALSE(fit_with_prior({}, Prior{}, FitOptions{}).ok());
+}
+
+}  // namespace
+}  // namespace magcal::fit
