@@ -8,6 +8,7 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   clang clang-format libclang-rt-14-dev
   socat curl procps python3
+  gcc-avr avr-libc binutils-avr arduino-core-avr libsimavr-dev
   zlib1g-dev
 )
 # bench/: the whole-process comparisons (hyperfine, the numpy reference script).
@@ -16,6 +17,12 @@ if [[ "${MAGCAL_WITH_BENCH:-0}" == 1 ]]; then
 fi
 if [[ "${MAGCAL_WITH_BROWSER:-0}" == 1 ]]; then
   packages+=(chromium nodejs)
+fi
+# The arm64 stage: Debian's cross compiler and qemu-user (the :arm64 libraries go into a sysroot
+# under the build dir, scripts/arm64-sysroot.sh, never onto this machine). Not the whole
+# crossbuild-essential-arm64: its dpkg-cross would upgrade the host's perl.
+if [[ "${MAGCAL_WITH_ARM64:-0}" == 1 ]]; then
+  packages+=(g++-aarch64-linux-gnu qemu-user-static)
 fi
 missing=()
 for p in "${packages[@]}"; do
