@@ -43,7 +43,8 @@ fit::FitResult thesis_like_result() {
   result.samples_used = 990;
   result.outliers = 10;
   result.verdict = fit::Verdict::marginal;
-  result.issues.push_back({"LOW_COVERAGE", "Only 80 % of the sphere of directions was seen."});
+  result.issues.push_back(
+      {fit::IssueCode::low_coverage, "Only 80 % of the sphere of directions was seen."});
   return result;
 }
 
@@ -150,7 +151,8 @@ TEST(ResultJson, ThrowsRatherThanPrintAnyNonFiniteValue) {
 }
 
 TEST(ResultJson, RefusalIsAnErrorObject) {
-  const json j = refusal_to_json({"TOO_FEW_SAMPLES", "3 samples; the full model needs 9."});
+  const json j =
+      refusal_to_json({fit::RefusalCode::too_few_samples, "3 samples; the full model needs 9."});
   EXPECT_EQ(j, json::parse(R"({"error":{"code":"TOO_FEW_SAMPLES",
                                          "message":"3 samples; the full model needs 9."}})"));
 }
