@@ -72,8 +72,9 @@ TEST(Prior, AThirtyDegreeCapWithAFullSpherePriorFindsTheOffsetWithinOneCount) {
     db.push_back((r.b - now.b).norm());
     for (int i = 0; i < 3; ++i) abs_z.push_back(std::abs(r.b(i) - now.b(i)) / r.b_stddev(i));
     if (has_issue(r, IssueCode::prior_mismatch)) ++mismatches;
-    // |K (m - b)| = 1 on the calibrated samples.
-    EXPECT_NEAR(r.verification.radius, 1.0, 0.01);
+    // |K (m - b)| = 1 on the calibrated samples; the verification sphere is a plain linear fit,
+    // whose radius a 30 deg cap biases by ~1 % (the ALS fit behind K is not).
+    EXPECT_NEAR(r.verification.radius, 1.0, 0.03);
   }
   std::printf(
       "[prior] 30 deg cap, sigma 1, N 1e4: median db %.3f counts, median |z| %.2f, "
@@ -92,8 +93,9 @@ TEST(Prior, AFieldOfAnotherStrengthIsFittedAsTheScale) {
   const Prior prior = prior_from_full_sphere(Truth{}, 41);
   const FitOutcome outcome = fit_with_prior(small_cap(weaker, 45, 10000, 42), prior, FitOptions{});
   ASSERT_TRUE(outcome.ok());
-  EXPECT_NEAR(outcome.result->verification.radius, 1.0, 0.01);
-  EXPECT_LT((outcome.result->K - weaker.K).norm() / weaker.K.norm(), 0.02);
+  EXPECT_NEAR(outcome.result->verification.radius, 1.0, 0.03);
+  // K^T K (form-independent: the prior is in the symmetric form, the truth upper-triangular).
+  EXPECT_LT(testing::relative_q_error(outcome.result->K, weaker.K), 0.02);
   EXPECT_FALSE(has_issue(*outcome.result, IssueCode::prior_mismatch));
 }
 
