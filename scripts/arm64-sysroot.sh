@@ -18,6 +18,7 @@ packages=(
   libc6 libstdc++6 libc6-dev libstdc++-12-dev
   libboost-dev libboost-system-dev libeigen3-dev nlohmann-json3-dev libcpp-httplib-dev
   libgtest-dev libgmock-dev libsimavr-dev libelf-dev
+  zlib1g-dev
 )
 stamp="$dir/root/.packages"
 want=$(printf '%s\n' "${packages[@]}")

@@ -9,7 +9,12 @@ packages=(
   clang clang-format libclang-rt-14-dev
   socat curl procps python3
   gcc-avr avr-libc binutils-avr arduino-core-avr libsimavr-dev
+  zlib1g-dev
 )
+# bench/: the whole-process comparisons (hyperfine, the numpy reference script).
+if [[ "${MAGCAL_WITH_BENCH:-0}" == 1 ]]; then
+  packages+=(hyperfine python3-numpy)
+fi
 if [[ "${MAGCAL_WITH_BROWSER:-0}" == 1 ]]; then
   packages+=(chromium nodejs)
 fi

@@ -19,6 +19,8 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "magcal/report/report.hpp"
+
 namespace {
 
 using nlohmann::json;
@@ -148,6 +150,71 @@ TEST_F(FitCommand, CkExplorerCaptureFitsGoodByColumnNames) {
   EXPECT_EQ(j.at("units"), "gauss");
   // The magnetometer columns, not the accelerometer's (|a| ~ 1 g): the field is ~0.31 gauss.
   EXPECT_NEAR(j.at("calibration").at("field_radius").get<double>(), 0.31, 0.03);
+}
+
+// Files as people have them: the capture's own header picks its magnetometer columns, behind
+// a logger's metadata lines too, and from a gzip copy.
+TEST_F(FitCommand, CkExplorerCapturePicksTheMagnetometerColumnsByTheirNames) {
+  const std::string capture = slurp(kCkExplorer);
+  const fs::path with_metadata =
+      write_file("qmc.csv", "Fs,50.00\nInitialization time,60\n" + capture);
+  ASSERT_EQ(std::system(("gzip -c " + shell_quote(with_metadata.string()) + " > " +
+                         shell_quote(with_metadata.string() + ".gz"))
+                            .c_str()),
+            0);
+  const RunResult by_columns = run({"--columns", "mx,my,mz", "--units", "gauss", kCkExplorer});
+  ASSERT_EQ(by_columns.exit_status, 0) << by_columns.err;
+  for (const std::string& path :
+       {kCkExplorer, with_metadata.string(), with_metadata.string() + ".gz"}) {
+    const RunResult r = run({"--units", "gauss", path});
+    ASSERT_EQ(r.exit_status, 0) << path << ": " << r.err;
+    EXPECT_EQ(r.out, by_columns.out) << path;
+    EXPECT_EQ(r.err.find("warning"), std::string::npos) << r.err;
+  }
+}
+
+TEST_F(FitCommand, WarnsWhenFittingColumnsNamedLikeTheAccelerometers) {
+  const RunResult r = run({"--columns", "1,2,3", kCkExplorer});
+  EXPECT_NE(r.err.find("warning"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("'ax'"), std::string::npos) << r.err;
+}
+
+TEST_F(FitCommand, ACorruptGzipFileIsAnInputError) {
+  const fs::path path = write_file("broken.csv.gz", std::string("\x1f\x8b\x08\x00garbage", 12));
+  const RunResult r = run({path.string()});
+  EXPECT_EQ(r.exit_status, 2);
+  EXPECT_NE(r.err.find("broken.csv.gz"), std::string::npos) << r.err;
+}
+
+// --prior end to end: the full capture's result JSON is read back as the prior and the re-check
+// of the same samples keeps its K shape. (Re-checking a small cap of this capture is not yet
+// consistent with the full fit within the reported stddevs, see fit/README.md, "Prior".)
+TEST_F(FitCommand, APriorFromAResultJsonIsReadAndKeepsItsK) {
+  const RunResult full = run({"--units", "gauss", kCkExplorer});
+  ASSERT_EQ(full.exit_status, 0) << full.err;
+  const fs::path prior = write_file("prior.json", full.out);
+  const RunResult recheck = run({"--units", "gauss", "--prior", prior.string(), kCkExplorer});
+  ASSERT_EQ(recheck.exit_status, 0) << recheck.err;
+  const json f = json::parse(full.out);
+  const json r = json::parse(recheck.out);
+  for (std::size_t i = 0; i < 3; ++i) {
+    // The same samples: the centre moves by a small share of the 0.31 G field at most.
+    EXPECT_NEAR(r["calibration"]["b"][i].get<double>(), f["calibration"]["b"][i].get<double>(),
+                0.003)
+        << "axis " << i;
+    EXPECT_GT(r["calibration"]["b_stddev"][i].get<double>(), 0);
+  }
+  EXPECT_NEAR(r["verification"]["radius"].get<double>(), 1.0, kUnitRadiusTolerance);
+}
+
+TEST_F(FitCommand, ABrokenPriorFileIsAnInputError) {
+  const fs::path prior = write_file("prior.json", "{\"calibration\": {\"K\": [1, 2]}}");
+  const RunResult r = run({"--prior", prior.string(), kBazhin});
+  EXPECT_EQ(r.exit_status, 2);
+  EXPECT_NE(r.err.find("--prior"), std::string::npos) << r.err;
+  const RunResult missing = run({"--prior", (dir_ / "none.json").string(), kBazhin});
+  EXPECT_EQ(missing.exit_status, 2);
+  EXPECT_NE(missing.err.find("none.json"), std::string::npos) << missing.err;
 }
 
 TEST_F(FitCommand, StdinGivesTheSameResultAsTheFile) {
