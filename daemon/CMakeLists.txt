@@ -7,6 +7,7 @@ add_library(magcald_core STATIC
   src/log.cpp
   src/sd_notify.cpp
   src/serial_port.cpp
+  src/token_file.cpp
   src/storage.cpp
   src/utc_time.cpp
   src/session_store.cpp
@@ -49,8 +50,23 @@ set(_magcal_install_code [[
   message(STATUS "Installing: ${_dir}/magcald.service")
   file(MAKE_DIRECTORY "${_dir}")
   file(WRITE "${_dir}/magcald.service" "${_unit}")
+  # The template: same hardening, one daemon per bridge. Instance = the device's name under
+  # /dev (e.g. magcal-bridge-rig3), its own config (port, ...) and state dir.
+  string(REPLACE "--config ${_magcal_etc}/magcal/magcald.conf"
+                 "--config ${_magcal_etc}/magcal/%i.conf --device /dev/%i --state-dir /var/lib/magcal-%i"
+                 _template "${_unit}")
+  string(REPLACE "\nStateDirectory=magcal\n" "\nStateDirectory=magcal-%i\n" _template "${_template}")
+  string(REPLACE "\nDescription=magcal magnetometer calibration daemon\n"
+                 "\nDescription=magcal magnetometer calibration daemon on /dev/%i\n" _template "${_template}")
+  string(REGEX REPLACE "\n\\[Install\\].*$" "\n" _template "${_template}")
+  if(_template STREQUAL _unit OR NOT _template MATCHES "%i.conf" OR NOT _template MATCHES "StateDirectory=magcal-%i")
+    message(FATAL_ERROR "magcald@.service: magcald.service no longer has the lines it is made from")
+  endif()
+  message(STATUS "Installing: ${_dir}/magcald@.service")
+  file(WRITE "${_dir}/magcald@.service" "${_template}")
   file(INSTALL "@MAGCAL_CONF_SOURCE@" DESTINATION "${_magcal_etc}/magcal")  # adds DESTDIR itself
 ]])
 string(CONFIGURE "${_magcal_install_code}" _magcal_install_code @ONLY)
 install(CODE "${_magcal_install_code}")
 install(FILES "${PROJECT_SOURCE_DIR}/systemd/99-magcal.rules" DESTINATION lib/udev/rules.d)
+install(FILES "${PROJECT_SOURCE_DIR}/systemd/magcal-serial.conf" DESTINATION lib/modules-load.d)

@@ -42,8 +42,7 @@ DeviceReader::DeviceReader(asio::io_context& io, DeviceConfig config, SessionSto
       detected_format_(config_.format) {}
 
 DeviceReader::~DeviceReader() {
-  boost::system::error_code ignored;
-  stream_.close(ignored);
+  close_port();
 }
 
 void DeviceReader::start() {
@@ -51,12 +50,15 @@ void DeviceReader::start() {
     const int fd = open_serial_port(config_.path, config_.baud);
     stream_.assign(fd);
   } catch (const SerialOpenError& error) {
-    if (error.kind() == SerialOpenError::Kind::busy) throw;
+    // A busy port is waited for like an absent one: exiting would only make systemd restart us
+    // every RestartSec for as long as the other holder keeps it.
     {
       std::lock_guard lock(status_mutex_);
       error_ = error.what();
     }
-    log::warning(std::string(error.what()) + "; waiting for the device");
+    log::warning(std::string(error.what()) + (error.kind() == SerialOpenError::Kind::busy
+                                                  ? "; waiting until it is free"
+                                                  : "; waiting for the device"));
     last_logged_error_ = error.what();
     schedule_reopen();
     return;
@@ -74,11 +76,15 @@ void DeviceReader::start() {
   read_more();
 }
 
+void DeviceReader::close_port() {
+  if (!stream_.is_open()) return;
+  close_serial_port(stream_.release());  // release() cancels the pending read first
+}
+
 void DeviceReader::stop() {
   stopping_ = true;
   reopen_timer_.cancel();
-  boost::system::error_code ignored;
-  stream_.close(ignored);
+  close_port();
   std::lock_guard lock(status_mutex_);
   connected_ = false;
   error_ = "stopping";
@@ -157,8 +163,7 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
 }
 
 void DeviceReader::disconnect(const std::string& reason) {
-  boost::system::error_code ignored;
-  stream_.close(ignored);
+  close_port();
   {
     std::lock_guard lock(status_mutex_);
     connected_ = false;

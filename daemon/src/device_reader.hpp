@@ -55,9 +55,8 @@ class DeviceReader {
   DeviceReader(const DeviceReader&) = delete;
   DeviceReader& operator=(const DeviceReader&) = delete;
 
-  // First open attempt, synchronously. Throws SerialOpenError when the device is held by
-  // another process (fatal at start-up: two daemons must not share a bridge); an absent device
-  // is waited for.
+  // First open attempt, synchronously. An absent device, and one held by another process, is
+  // waited for (the error shows in status()); never throws SerialOpenError.
   void start();
   // Closes the port and stops reconnecting (I/O thread).
   void stop();
@@ -72,6 +71,7 @@ class DeviceReader {
   void read_more();
   void on_read(const boost::system::error_code& error, std::size_t bytes);
   void disconnect(const std::string& reason);
+  void close_port();  // clears TIOCEXCL, closes (no-op when closed)
 
   boost::asio::io_context& io_;
   const DeviceConfig config_;

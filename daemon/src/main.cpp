@@ -6,8 +6,9 @@
 #include <atomic>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
 #include <exception>
-#include <fstream>
+#include <functional>
 #include <iostream>
 #include <optional>
 #include <thread>
@@ -27,6 +28,7 @@
 #include "serial_port.hpp"
 #include "session_store.hpp"
 #include "sim_bridge.hpp"
+#include "token_file.hpp"
 
 namespace asio = boost::asio;
 using namespace magcal::daemon;
@@ -40,17 +42,6 @@ constexpr int kExitUsage = 2;
 constexpr std::chrono::milliseconds kTickPeriod{500};
 // STATUS= for systemctl status, refreshed this often.
 constexpr std::chrono::seconds kStatusPeriod{2};
-
-std::optional<std::string> read_token(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) return std::nullopt;
-  std::string token;
-  std::getline(in, token);
-  while (!token.empty() && (token.back() == '\r' || token.back() == ' ' || token.back() == '\t'))
-    token.pop_back();
-  if (token.empty()) return std::nullopt;
-  return token;
-}
 
 bool is_sim(const std::string& device) {
   return device == "sim" || device.rfind("sim:", 0) == 0;
@@ -121,15 +112,63 @@ class Housekeeping {
   bool stopped_ = false;
 };
 
-int run(const Options& options) {
+// The token from --token-file, with its warning logged; nullopt (and the reason logged) when
+// refused.
+std::optional<std::string> load_token(const std::string& path) {
+  const TokenFile file = read_token_file(path);
+  if (!file.token) {
+    log::error(file.error);
+    return std::nullopt;
+  }
+  if (file.warning) log::warning(*file.warning);
+  return file.token;
+}
+
+// SIGHUP: what can change without a restart is re-read from the same flags and config file —
+// the log level and the token. Anything else that changed is named, not silently ignored; a bad
+// file keeps everything as it was.
+void reload(const std::vector<std::string>& args, const Options& running,
+            std::optional<magcal::web::HttpServer>& server) {
+  Options fresh;
+  try {
+    fresh = parse_options(args);
+  } catch (const OptionsError& error) {
+    log::error(std::string("reload refused, nothing changed: ") + error.what());
+    return;
+  }
+  std::optional<std::string> token;
+  if (running.token_file) {
+    if (!fresh.token_file) {
+      log::error(
+          "reload refused, nothing changed: the token file cannot be removed without a "
+          "restart");
+      return;
+    }
+    token = load_token(*fresh.token_file);
+    if (!token) {
+      log::error("reload refused, nothing changed: the old token stays in use");
+      return;
+    }
+  } else if (fresh.token_file) {
+    log::warning("reload: a token file takes a restart to take effect; serving without one");
+  }
+  if (fresh.device != running.device || fresh.baud != running.baud ||
+      fresh.listen_host != running.listen_host || fresh.listen_port != running.listen_port ||
+      fresh.state_dir != running.state_dir) {
+    log::warning("reload: device, baud, listen and state-dir changes take a restart");
+  }
+  log::set_level(fresh.log_level);
+  if (token && server) server->set_token(*token);
+  log::notice(std::string("reloaded: log level ") + to_string(fresh.log_level) +
+              (token ? ", token re-read" : ""));
+}
+
+int run(const Options& options, const std::vector<std::string>& args) {
   log::set_level(options.log_level);
   std::optional<std::string> token;
   if (options.token_file) {
-    token = read_token(*options.token_file);
-    if (!token) {
-      log::error("cannot read a token from " + *options.token_file + " (first line, non-empty)");
-      return kExitUsage;
-    }
+    token = load_token(*options.token_file);
+    if (!token) return kExitUsage;
   }
   log::info(std::string("magcald ") + MAGCAL_VERSION + " starting; state dir " + options.state_dir);
 
@@ -166,12 +205,7 @@ int run(const Options& options) {
   }
 
   DeviceReader device(io, device_config, store);
-  try {
-    device.start();
-  } catch (const SerialOpenError& error) {
-    log::error(error.what());
-    return kExitFailure;
-  }
+  device.start();
   if (sim) sim->start();
 
   DaemonService service(store, device, token.has_value());
@@ -188,8 +222,7 @@ int run(const Options& options) {
     log::error(std::string("--listen: ") + error.what());
     return kExitUsage;
   } catch (const std::exception& error) {
-    log::error("cannot listen on " + options.listen_host + ":" +
-               std::to_string(options.listen_port) + ": " + error.what());
+    log::error(error.what());  // says "cannot listen on HOST:PORT: why" itself
     return kExitFailure;
   }
   const bool ipv6 = options.listen_host.find(':') != std::string::npos;
@@ -229,6 +262,30 @@ int run(const Options& options) {
     server->stop();  // finishes in-flight requests
     io.stop();
   });
+  // SIGHUP reloads; the signals a user may send by mistake are noted and change nothing (their
+  // default action would end the daemon without a flush).
+  asio::signal_set reload_signals(io);
+  for (const int signal_number : {SIGHUP, SIGUSR1, SIGUSR2, SIGALRM})
+    reload_signals.add(signal_number);
+  std::function<void()> wait_reload = [&] {
+    reload_signals.async_wait([&](const boost::system::error_code& error, int signal_number) {
+      if (error) return;
+      if (signal_number == SIGHUP) {
+        sd_notify("RELOADING=1");
+        try {
+          reload(args, options, server);
+        } catch (const std::exception& failure) {
+          log::error(std::string("reload failed, nothing changed: ") + failure.what());
+        }
+        sd_notify("READY=1\nSTATUS=" + status_line(device, store));
+      } else {
+        log::notice(std::string("received ") + sigabbrev_np(signal_number) +
+                    "; ignored (SIGTERM stops, SIGHUP reloads)");
+      }
+      wait_reload();
+    });
+  };
+  wait_reload();
   sd_notify("READY=1\nSTATUS=" + status_line(device, store));
 
   try {
@@ -250,9 +307,14 @@ int run(const Options& options) {
 
 int main(int argc, char** argv) {
   ::signal(SIGPIPE, SIG_IGN);  // a client that goes away must not kill the daemon
+  // Until the event loop handles them, the signals a user may send by mistake are ignored
+  // rather than fatal (their default action ends the process).
+  for (const int signal_number : {SIGHUP, SIGUSR1, SIGUSR2, SIGALRM})
+    ::signal(signal_number, SIG_IGN);
+  const std::vector<std::string> args(argv + 1, argv + argc);
   Options options;
   try {
-    options = parse_options(std::vector<std::string>(argv + 1, argv + argc));
+    options = parse_options(args);
   } catch (const OptionsError& error) {
     std::fprintf(stderr, "<3>magcald: %s\n", error.what());
     return kExitUsage;
@@ -266,7 +328,7 @@ int main(int argc, char** argv) {
     return 0;
   }
   try {
-    return run(options);
+    return run(options, args);
   } catch (const std::exception& error) {
     log::error(std::string("fatal: ") + error.what());
     return kExitFailure;

@@ -110,4 +110,10 @@ int open_serial_port(const std::string& path, int baud) {
   return fd;
 }
 
+void close_serial_port(int fd) {
+  if (fd < 0) return;
+  ::ioctl(fd, TIOCNXCL);
+  ::close(fd);  // also drops the flock
+}
+
 }  // namespace magcal::daemon

@@ -27,4 +27,10 @@ class SerialOpenError : public std::runtime_error {
 // flushes both queues. Returns the non-blocking descriptor; throws SerialOpenError.
 int open_serial_port(const std::string& path, int baud);
 
+// Clears TIOCEXCL and closes. The exclusive flag belongs to the tty, not to our descriptor: left
+// set, it outlives us on any tty whose other side stays (a pty master, a USB bridge's driver
+// state) and every later open by a non-root user fails with EBUSY. Errors are ignored (a pulled
+// bridge is already gone).
+void close_serial_port(int fd);
+
 }  // namespace magcal::daemon

@@ -298,18 +298,23 @@ TEST(Daemon, DeviceAbsentAtStartIsWaitedFor) {
   EXPECT_TRUE(wait_until([&] { return connected(daemon); }, 3s));
 }
 
-TEST(Daemon, SecondDaemonOnTheSameDeviceGetsAClearError) {
+TEST(Daemon, SecondDaemonOnTheSameDeviceGetsAClearErrorAndWaits) {
   PtyPair pty;
   auto first = daemon_on(pty.slave_path());
   DaemonConfig config;
   config.args = {"--device", pty.slave_path()};
   DaemonProcess second(config);
-  second.start();
-  const auto status = second.wait_exit(5s);
-  ASSERT_TRUE(status) << "the second daemon did not give up";
-  EXPECT_EQ(exit_code(*status), 1);
-  EXPECT_NE(second.log_text().find("in use by another process"), std::string::npos)
+  start_healthy(second);
+  EXPECT_TRUE(wait_until(
+      [&] {
+        const json status = second.status();
+        return status.is_object() && status["device"]["error"].is_string() &&
+               status["device"]["error"].get<std::string>().find("in use by another process") !=
+                   std::string::npos;
+      },
+      5s))
       << second.log_text();
+  EXPECT_FALSE(connected(second));
   EXPECT_TRUE(connected(*first));
 }
 

@@ -158,7 +158,8 @@ void DaemonProcess::start() {
   if (pid_ > 0) throw std::logic_error("DaemonProcess::start: already running");
   ++run_;
   port_ = 0;
-  std::vector<std::string> argv_text = {magcald_path().string()};
+  std::vector<std::string> argv_text = config_.command_prefix;
+  argv_text.push_back(magcald_path().string());
   if (config_.add_state_dir)
     argv_text.insert(argv_text.end(), {"--state-dir", state_dir_.string()});
   if (config_.add_listen) argv_text.insert(argv_text.end(), {"--listen", "127.0.0.1:0"});

@@ -320,6 +320,10 @@ struct HttpServer::Impl {
   std::array<std::atomic<std::uint64_t>, 600> status_counts{};
   int port = -1;
 
+  // Guards the value of options.token (replaced by set_token on a reload); whether there is a
+  // token never changes after construction.
+  mutable std::mutex token_mutex;
+
   std::mutex state_mutex;
   std::condition_variable state_changed;  // serve() finished; event streams: stop
   enum class State { created, serving, done } state = State::created;
@@ -405,7 +409,12 @@ bool HttpServer::Impl::authorized(const Request& req, Response& res) const {
     res.set_header("WWW-Authenticate", "Bearer realm=\"magcal\"");
     return false;
   }
-  if (!bearer_token_matches(header, *options.token)) {
+  std::string token;
+  {
+    std::lock_guard lock(token_mutex);
+    token = *options.token;
+  }
+  if (!bearer_token_matches(header, token)) {
     set_error(res, 401, "UNAUTHORIZED", "wrong bearer token");
     res.set_header("WWW-Authenticate", "Bearer realm=\"magcal\", error=\"invalid_token\"");
     return false;
@@ -675,6 +684,13 @@ HttpServer::~HttpServer() {
 int HttpServer::bind() {
   impl_->port = impl_->server.bind_listener(impl_->options.host, impl_->options.port);
   return impl_->port;
+}
+
+void HttpServer::set_token(std::string token) {
+  if (!impl_->options.token) throw std::logic_error("set_token on a server made without a token");
+  if (token.empty()) throw std::invalid_argument("the bearer token is empty");
+  std::lock_guard lock(impl_->token_mutex);
+  impl_->options.token = std::move(token);
 }
 
 int HttpServer::port() const {

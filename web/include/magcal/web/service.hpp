@@ -84,6 +84,9 @@ class HttpServer {
   // Binds the listening socket; returns the bound port. Throws std::runtime_error on failure.
   int bind();
   int port() const;  // the bound port (after bind()), else -1
+  // Replaces the bearer token (a reload), for requests checked from now on. Only for a server
+  // made with a token; throws std::invalid_argument for an empty one. Safe from any thread.
+  void set_token(std::string token);
   // Serves until stop(); call from a thread of its own after bind().
   void serve();
   // Stops accepting, finishes in-flight requests, ends event streams. Safe from any thread;

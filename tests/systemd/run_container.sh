@@ -1,0 +1,291 @@
+#!/usr/bin/env bash
+# run_container.sh SOURCE_DIR WORK_DIR: magcal's Debian package booted under a real systemd.
+#   1. builds the .deb with dpkg-buildpackage from a copy of the tree (cached by the tree's hash)
+#   2. makes a Debian 12 root with debootstrap (make_rootfs.sh; cached by its package list)
+#   3. installs the .deb with apt into a fresh copy of the root, boots it with systemd-nspawn and
+#      checks, from outside, what systemd and the HTTP API say.
+# Prints the measured figures as "figure: NAME = VALUE". Needs root, debootstrap, systemd-nspawn.
+#
+# Facts about this host the flags below rely on: the host is not booted with systemd, so nspawn
+# can neither register with machined nor make a scope (--register=no --keep-unit); with the
+# cgroup-v1 hybrid default the container's systemd silently skips the device and IP policies,
+# SYSTEMD_NSPAWN_UNIFIED_HIERARCHY=1 gives it cgroup v2 and --system-call-filter=bpf lets it
+# attach the BPF programs that enforce them. The container shares the host's network, so it
+# listens on free ports.
+set -euo pipefail
+src=$(cd "${1:?usage: run_container.sh SOURCE_DIR WORK_DIR}" && pwd)
+work=${2:?usage: run_container.sh SOURCE_DIR WORK_DIR}
+mkdir -p "$work"
+work=$(cd "$work" && pwd)
+here=$(dirname "$(readlink -f "$0")")
+began=$(date +%s%N)
+export SYSTEMD_NSPAWN_UNIFIED_HIERARCHY=1
+
+fail() { echo "FAIL: $*" >&2; exit 1; }
+step() { echo "== $* ($(( ($(date +%s%N) - began) / 1000000000 )) s)"; }
+figure() { echo "figure: $1 = $2"; }
+[[ $(id -u) -eq 0 ]] || fail "needs root (debootstrap, systemd-nspawn)"
+for tool in debootstrap systemd-nspawn dpkg-buildpackage nsenter curl python3; do
+  command -v "$tool" >/dev/null || fail "$tool is not installed (scripts/install-deps.sh)"
+done
+
+# ---------------------------------------------------------------- 1. the package
+step "package"
+tree_hash=$(cd "$src" && git ls-files --cached --others --exclude-standard -z |
+  xargs -0 sha256sum 2>/dev/null | sha256sum | cut -c1-16)
+pkg=$work/pkg
+deb=$pkg/magcal-$tree_hash.deb
+if [[ ! -s $deb ]]; then
+  rm -rf "$pkg"
+  mkdir -p "$pkg/magcal"
+  (cd "$src" && git ls-files --cached --others --exclude-standard -z |
+    while IFS= read -r -d '' f; do [[ -e $f ]] && printf '%s\0' "$f"; done |
+    tar --null -T - -cf -) | tar -C "$pkg/magcal" -xf -
+  (cd "$pkg/magcal" &&
+    CCACHE_BASEDIR=$pkg CCACHE_NOHASHDIR=1 CMAKE_CXX_COMPILER_LAUNCHER=$(command -v ccache || true) \
+      CMAKE_C_COMPILER_LAUNCHER=$(command -v ccache || true) \
+      DEB_BUILD_OPTIONS="parallel=${MAGCAL_JOBS:-2}" \
+      dpkg-buildpackage -b -us -uc >"$pkg/build.log" 2>&1) ||
+    { tail -n 40 "$pkg/build.log" >&2; fail "dpkg-buildpackage failed (log: $pkg/build.log)"; }
+  built=$(ls "$pkg"/magcal_*.deb)
+  mv "$built" "$deb"
+  rm -rf "$pkg/magcal"
+fi
+dpkg-deb -I "$deb" | sed -n 's/^ Depends: /package depends: /p'
+for f in ./usr/bin/magcald ./usr/bin/magcal ./usr/bin/magcal-sim ./usr/lib/systemd/system/magcald.service \
+  './usr/lib/systemd/system/magcald@.service' ./usr/lib/udev/rules.d/99-magcal.rules \
+  ./usr/lib/modules-load.d/magcal-serial.conf ./etc/magcal/magcald.conf \
+  ./usr/share/man/man1/magcald.1.gz; do
+  dpkg-deb -c "$deb" | grep -q " $f\$" || fail "the package lacks $f"
+done
+dpkg-deb -I "$deb" | grep -q 'Depends:.*libstdc++6' || fail "no shlibs dependency on libstdc++6"
+
+# ---------------------------------------------------------------- 2. the root
+step "root"
+tarball=$("$here/make_rootfs.sh" "$work/cache")
+root=$work/root
+rm -rf "$root"
+mkdir -p "$root"
+tar -C "$root" -xf "$tarball"
+
+nspawn_pid=""
+leader=""
+stop_container() {
+  [[ -n $nspawn_pid ]] || return 0
+  if kill -0 "$nspawn_pid" 2>/dev/null; then
+    kill -TERM "$nspawn_pid" 2>/dev/null || true  # nspawn halts the container's systemd cleanly
+    for _ in $(seq 300); do kill -0 "$nspawn_pid" 2>/dev/null || break; sleep 0.1; done
+    kill -KILL "$nspawn_pid" 2>/dev/null || true
+  fi
+  wait "$nspawn_pid" 2>/dev/null || true
+  nspawn_pid=""
+}
+trap 'stop_container; rm -rf "$root"' EXIT
+
+# apt resolves the dependencies from the root's packages; nothing is downloaded.
+step "apt install ./magcal.deb"
+cp "$deb" "$root/tmp/magcal_0.1.0_amd64.deb"
+systemd-nspawn -q -D "$root" --register=no --keep-unit \
+  apt-get install -y --no-install-recommends /tmp/magcal_0.1.0_amd64.deb >"$work/apt.log" 2>&1 ||
+  { cat "$work/apt.log" >&2; fail "apt install of the package failed"; }
+[[ -L $root/etc/systemd/system/multi-user.target.wants/magcald.service ]] ||
+  fail "postinst did not enable magcald.service"
+
+free_port() { python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
+port=$(free_port)
+port_a=$(free_port)
+port_b=$(free_port)
+sed -i "s/^listen = .*/listen = 127.0.0.1:$port/" "$root/etc/magcal/magcald.conf"
+grep -q "^listen = 127.0.0.1:$port\$" "$root/etc/magcal/magcald.conf" || fail "config has no listen line"
+for name in a b; do
+  p=port_$name
+  printf 'listen = 127.0.0.1:%s\nformat = binary\n' "${!p}" >"$root/etc/magcal/magcal-$name.conf"
+done
+# The stand-in for a USB-serial bridge is a pty (major 136, "pts" in /proc/devices): this
+# drop-in adds its major to the unit's allow list, exactly as char-ttyUSB is in the unit.
+mkdir -p "$root/etc/systemd/system/magcald.service.d" "$root/etc/systemd/system/magcald@.service.d"
+printf '[Service]\nDeviceAllow=char-pts rw\n' >"$root/etc/systemd/system/magcald.service.d/pty-bridge.conf"
+printf '[Service]\nDeviceAllow=char-pts rw\n' >"$root/etc/systemd/system/magcald@.service.d/pty-bridge.conf"
+
+# ---------------------------------------------------------------- 3. boot and check
+boot() {
+  systemd-nspawn -q -D "$root" --register=no --keep-unit --system-call-filter=bpf --boot \
+    --console=passive >>"$work/console.log" 2>&1 &
+  nspawn_pid=$!
+  local t0 deadline
+  t0=$(date +%s%N)
+  deadline=$((SECONDS + 60))
+  leader=""
+  until [[ -n $leader ]] && ct systemctl is-system-running --wait >/dev/null 2>&1; do
+    [[ -n $leader ]] || leader=$(pgrep -P "$nspawn_pid" | head -n 1 || true)
+    kill -0 "$nspawn_pid" 2>/dev/null || { cat "$work/console.log" >&2; fail "the container exited"; }
+    ((SECONDS < deadline)) || { ct systemctl --failed --no-pager >&2 || true; fail "boot did not finish in 60 s"; }
+    sleep 0.1
+  done
+  figure "boot_to_running_s" "$(python3 -c "print(f'{($(date +%s%N) - $t0) / 1e9:.2f}')")"
+}
+ct() { nsenter -t "$leader" -a "$@"; }
+prop() { ct systemctl show -P "$2" "$1"; }
+api() { curl -sS --max-time 5 "$@"; }
+json() {  # json URL PYTHON-EXPR (of j); prints the value or nothing
+  api "$1" 2>/dev/null | python3 -c "import json, sys
+try:
+    j = json.load(sys.stdin); print($2)
+except Exception:
+    pass" || true
+}
+wait_for() {  # wait_for SECONDS DESCRIPTION COMMAND...
+  local limit=$1 what=$2
+  shift 2
+  local deadline=$((SECONDS + limit))
+  until "$@"; do
+    ((SECONDS < deadline)) || { ct journalctl -b --no-pager -n 60 >&2 || true; fail "$what (waited ${limit} s)"; }
+    sleep 0.1
+  done
+}
+mono_us() { python3 -c 'import time; print(int(time.monotonic() * 1e6))'; }
+seconds() { python3 -c "print(f'{$1 / 1e6:.2f}')"; }
+status_of() { json "http://127.0.0.1:$1/status" "$2"; }
+is_active() { [[ $(prop "$1" ActiveState) == active ]]; }
+
+# A simulated bridge on a pty inside the container, shown as udev would: group dialout, 0660,
+# behind a symlink. Prints nothing; the link appears when the pty exists.
+plug_bridge() {  # plug_bridge NAME LINK
+  ct systemd-run -q --unit="$1" -p StandardOutput="file:/run/$1.path" -p StandardError=journal \
+    /usr/bin/magcal-sim --pty --rate 50
+  wait_for 10 "$1 made no pty" ct sh -c "test -s /run/$1.path"
+  local slave
+  slave=$(ct head -n 1 "/run/$1.path")
+  ct chgrp dialout "$slave"
+  ct chmod 0660 "$slave"
+  ct ln -sfn "$slave" "$2"
+}
+
+step "boot"
+boot
+wait_for 20 "magcald not active after boot" is_active magcald
+[[ $(prop magcald Type) == notify ]] || fail "not Type=notify"
+status_text=$(prop magcald StatusText)
+echo "STATUS= $status_text"
+[[ $status_text == "device /dev/magcal-bridge disconnected, idle" ]] || fail "STATUS= text: '$status_text'"
+ct journalctl -u magcald -p warning -b --no-pager | grep -q "waiting for the device" ||
+  fail "the absent bridge was not logged at warning priority"
+
+step "time to READY"
+ct systemctl restart magcald
+ready_us=$(( $(prop magcald ActiveEnterTimestampMonotonic) - $(prop magcald ExecMainStartTimestampMonotonic) ))
+figure "exec_to_ready_s" "$(seconds "$ready_us")"
+
+step "device policy is enforced (positive control)"
+if ct systemd-run -q --wait --pipe -p DevicePolicy=strict /usr/bin/head -c 1 /dev/zero >/dev/null 2>"$work/strict.err"; then
+  fail "DevicePolicy=strict did not stop a read of /dev/zero: device checks below would prove nothing"
+fi
+grep -q "Operation not permitted" "$work/strict.err" || fail "strict policy failed for another reason: $(cat "$work/strict.err")"
+ct systemd-run -q --wait --pipe -p DevicePolicy=closed /usr/bin/head -c 1 /dev/zero >/dev/null ||
+  fail "DevicePolicy=closed must still allow /dev/zero (the control's other side)"
+
+step "hot-plug: a bridge that appears after start"
+# magcald started with no bridge; the pty and its link appear now.
+plug_bridge bridge-main /dev/magcal-bridge
+# A tty whose major the allow list does not name is refused (EPERM) under the same policy:
+# the state bug 1 left a hot-plugged ttyUSB in when usbserial loaded after magcald started.
+if ct systemd-run -q --wait --pipe -p DevicePolicy=closed -p "DeviceAllow=char-ttyUSB rw" \
+  /bin/sh -c 'exec 3<>/dev/magcal-bridge' 2>"$work/closed.err"; then
+  fail "a pty opened although only char-ttyUSB was allowed"
+fi
+grep -q "Operation not permitted" "$work/closed.err" || fail "unexpected: $(cat "$work/closed.err")"
+wait_for 15 "magcald did not open the hot-plugged bridge" \
+  test "$(status_of "$port" 'j["device"]["connected"]')" = True
+ct stat -L -c '%G %a' /dev/magcal-bridge | grep -qx "dialout 660" || fail "bridge is not dialout 0660"
+[[ $(prop magcald DynamicUser) == yes && $(prop magcald PrivateUsers) == yes ]] || fail "not under the full hardening"
+session=$(api -X POST -H 'Content-Type: application/json' -d '{"label":"container"}' \
+  "http://127.0.0.1:$port/start" | python3 -c 'import json, sys; print(json.load(sys.stdin)["id"])')
+wait_for 15 "no samples arrive" test "$(status_of "$port" 'j["session"]["samples"] > 100')" = True
+wait_for 10 "STATUS= does not say collecting" sh -c "nsenter -t $leader -a systemctl show -P StatusText magcald | grep -q 'connected, collecting'"
+
+step "systemd-analyze security (booted)"
+exposure=$(ct systemd-analyze security magcald.service --no-pager | sed -n 's/.*Overall exposure level for magcald.service: \([0-9.]*\).*/\1/p')
+figure "exposure" "$exposure"
+python3 -c "import sys; sys.exit(0 if float('$exposure') <= 2.0 else 1)" || fail "exposure $exposure > 2.0"
+
+step "reload (SIGHUP)"
+pid_before=$(prop magcald MainPID)
+ct systemctl reload magcald
+[[ $(prop magcald MainPID) == "$pid_before" ]] || fail "reload restarted the daemon"
+wait_for 10 "reload not logged" sh -c "nsenter -t $leader -a journalctl -u magcald -b --no-pager | grep -q 'reloaded: log level'"
+is_active magcald || fail "not active after reload"
+[[ $(status_of "$port" 'j["session"]["id"]') == "$session" ]] || fail "session lost on reload"
+
+restart_figure() {  # restart_figure NAME T0_US OLD_PID: waits until a new main process is READY
+  local old=$3
+  wait_for 60 "$1: not restarted" sh -c "
+    [ \"\$(nsenter -t $leader -a systemctl show -P MainPID magcald)\" != $old ] &&
+    [ \"\$(nsenter -t $leader -a systemctl show -P MainPID magcald)\" != 0 ] &&
+    [ \"\$(nsenter -t $leader -a systemctl show -P ActiveState magcald)\" = active ]"
+  figure "$1" "$(seconds $(( $(prop magcald ActiveEnterTimestampMonotonic) - $2 )))"
+}
+
+step "watchdog: SIGSTOP"
+pid=$(prop magcald MainPID)
+t0=$(mono_us)
+ct kill -STOP "$pid"
+restart_figure sigstop_to_ready_again_s "$t0" "$pid"
+ct journalctl -u magcald -b --no-pager | grep -q "Watchdog timeout" || fail "not restarted by the watchdog"
+
+step "kill -9"
+wait_for 15 "device not reconnected after the watchdog restart" \
+  test "$(status_of "$port" 'j["device"]["connected"]')" = True
+samples_seen=$(json "http://127.0.0.1:$port/sessions/$session" 'j["samples"]')
+pid=$(prop magcald MainPID)
+t0=$(mono_us)
+ct kill -KILL "$pid"
+restart_figure kill9_to_ready_again_s "$t0" "$pid"
+recovered=$(json "http://127.0.0.1:$port/sessions/$session" 'j["state"] + " " + j["stop_reason"] + " " + str(j["samples"])')
+echo "session after kill -9: $recovered (had $samples_seen before)"
+read -r state reason count <<<"$recovered"
+[[ $state == stopped && $reason == daemon_restart ]] || fail "session not recovered: $recovered"
+((count >= samples_seen)) || fail "samples lost: $count < $samples_seen"
+
+step "stop"
+ct systemctl reset-failed magcald  # the restarts above count towards StartLimitBurst
+t0=$(date +%s%N)
+ct systemctl stop magcald
+stop_ns=$(( $(date +%s%N) - t0 ))
+figure "systemctl_stop_s" "$(python3 -c "print(f'{$stop_ns / 1e9:.2f}')")"
+((stop_ns < 2000000000)) || fail "systemctl stop took more than 2 s"
+[[ $(prop magcald ExecMainStatus) == 0 && $(prop magcald Result) == success ]] ||
+  fail "stop: status $(prop magcald ExecMainStatus), result $(prop magcald Result)"
+
+step "persistence across restart"
+ct systemctl start magcald
+wait_for 15 "session gone after restart" \
+  test "$(json "http://127.0.0.1:$port/sessions/$session" 'j["id"]')" = "$session"
+
+step "template unit, two instances"
+plug_bridge bridge-a /dev/magcal-a
+plug_bridge bridge-b /dev/magcal-b
+ct systemctl start magcald@magcal-a.service magcald@magcal-b.service
+for name in a b; do
+  p=port_$name
+  wait_for 15 "magcald@magcal-$name not connected" \
+    test "$(status_of "${!p}" 'j["device"]["connected"]')" = True
+  [[ $(status_of "${!p}" 'j["device"]["path"]') == /dev/magcal-$name ]] || fail "instance $name reads the wrong device"
+  api -X POST -H 'Content-Type: application/json' -d "{\"label\":\"rig-$name\"}" "http://127.0.0.1:${!p}/start" >/dev/null
+  ct test -d "/var/lib/magcal-magcal-$name/sessions" || fail "instance $name has no state dir of its own"
+done
+is_active magcald || fail "the main unit stopped when the instances started"
+
+step "persistence across a container reboot"
+ct systemctl poweroff --no-block
+for _ in $(seq 300); do kill -0 "$nspawn_pid" 2>/dev/null || break; sleep 0.1; done
+kill -0 "$nspawn_pid" 2>/dev/null && fail "the container did not power off in 30 s"
+wait "$nspawn_pid" || true
+nspawn_pid=""
+boot
+wait_for 20 "magcald not active after the reboot" is_active magcald
+wait_for 15 "session gone after the reboot" \
+  test "$(json "http://127.0.0.1:$port/sessions/$session" 'j["id"]')" = "$session"
+
+stop_container
+figure "stage_s" "$(( ($(date +%s%N) - began) / 1000000000 ))"
+echo "systemd container test passed"
