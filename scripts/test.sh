@@ -4,11 +4,12 @@
 #   release - -Werror build with the strict warning set, every test
 #   asan    - the whole suite again under ASan + UBSan, -fno-sanitize-recover=all
 #   fuzz    - each libFuzzer target for MAGCAL_FUZZ_SECONDS on top of its replayed corpus
+#   systemd - the Debian package booted in a Debian 12 container (ctest label systemd; root)
 # MAGCAL_STAGES="release asan" picks stages (default: all).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
-stages=${MAGCAL_STAGES:-"format release asan fuzz"}
+stages=${MAGCAL_STAGES:-"format release asan fuzz systemd"}
 jobs=${MAGCAL_JOBS:-$(nproc)}
 export MAGCAL_WITH_BROWSER=1
 scripts/install-deps.sh
@@ -31,7 +32,7 @@ build() {  # build DIR [cmake args...]; $targets, when set, limits what is built
 if has release; then
   echo "== release: -Werror build and every test"
   build build/ci -DCMAKE_BUILD_TYPE=RelWithDebInfo
-  ctest --test-dir build/ci --output-on-failure -j "$jobs" --timeout 600
+  ctest --test-dir build/ci --output-on-failure -j "$jobs" --timeout 600 -LE systemd
 fi
 
 if has asan; then
@@ -54,5 +55,10 @@ if has fuzz; then
     "$target" -max_total_time="${MAGCAL_FUZZ_SECONDS:-45}" -print_final_stats=1 "$work" "$corpus" 2>&1 | tail -n 12
     rm -rf "$work"
   done
+fi
+if has systemd; then
+  echo "== systemd: the .deb installed and booted under systemd-nspawn"
+  targets="magcald" build build/ci -DCMAKE_BUILD_TYPE=RelWithDebInfo
+  ctest --test-dir build/ci --output-on-failure -L systemd
 fi
 echo "== all stages passed: $stages"
