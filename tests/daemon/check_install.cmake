@@ -9,6 +9,7 @@ if(NOT rc EQUAL 0)
   message(FATAL_ERROR "install failed (${rc}):\n${out}${err}")
 endif()
 foreach(f usr/bin/magcald usr/lib/systemd/system/magcald.service
+          usr/lib/systemd/system/magcald@.service usr/lib/modules-load.d/magcal-serial.conf
           usr/lib/udev/rules.d/99-magcal.rules etc/magcal/magcald.conf)
   if(NOT EXISTS "${OUT}/${f}")
     message(FATAL_ERROR "not installed: /${f}\n${out}")

@@ -116,7 +116,7 @@ boot() {
   t0=$(date +%s%N)
   deadline=$((SECONDS + 60))
   leader=""
-  until [[ -n $leader ]] && ct systemctl is-system-running --wait >/dev/null 2>&1; do
+  until [[ -n $leader ]] && [[ $(ct systemctl is-system-running --wait 2>/dev/null) =~ ^(running|degraded)$ ]]; do
     [[ -n $leader ]] || leader=$(pgrep -P "$nspawn_pid" | head -n 1 || true)
     kill -0 "$nspawn_pid" 2>/dev/null || { cat "$work/console.log" >&2; fail "the container exited"; }
     ((SECONDS < deadline)) || { ct systemctl --failed --no-pager >&2 || true; fail "boot did not finish in 60 s"; }
