@@ -31,14 +31,16 @@ done
 
 # ---------------------------------------------------------------- 1. the package
 step "package"
-tree_hash=$(cd "$src" && git ls-files --cached --others --exclude-standard -z |
-  xargs -0 sha256sum 2>/dev/null | sha256sum | cut -c1-16)
+# What the package is built from: the tree without tests/ (not built into it), so editing a
+# test does not rebuild the package.
+package_files() { (cd "$src" && git ls-files --cached --others --exclude-standard -z -- . ':!tests'); }
+tree_hash=$(cd "$src" && package_files | xargs -0 sha256sum 2>/dev/null | sha256sum | cut -c1-16)
 pkg=$work/pkg
 deb=$pkg/magcal-$tree_hash.deb
 if [[ ! -s $deb ]]; then
   rm -rf "$pkg"
   mkdir -p "$pkg/magcal"
-  (cd "$src" && git ls-files --cached --others --exclude-standard -z |
+  (cd "$src" && package_files |
     while IFS= read -r -d '' f; do [[ -e $f ]] && printf '%s\0' "$f"; done |
     tar --null -T - -cf -) | tar -C "$pkg/magcal" -xf -
   (cd "$pkg/magcal" &&
