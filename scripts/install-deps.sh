@@ -10,6 +10,7 @@ packages=(
   socat curl procps python3
   gcc-avr avr-libc binutils-avr arduino-core-avr libsimavr-dev
   zlib1g-dev
+  debootstrap debhelper help2man ccache
 )
 # bench/: the whole-process comparisons (hyperfine, the numpy reference script).
 if [[ "${MAGCAL_WITH_BENCH:-0}" == 1 ]]; then
@@ -33,6 +34,13 @@ if ((${#missing[@]})); then
   SUDO=""; [[ $(id -u) -ne 0 ]] && SUDO=sudo
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+# systemd-nspawn for tests/systemd, at exactly the host's systemd version: the newer candidate
+# would pull a systemd upgrade onto the host along with it.
+if ! dpkg-query -W -f='${Status}' systemd-container 2>/dev/null | grep -q "install ok installed"; then
+  host_systemd=$(dpkg-query -W -f='${Version}' systemd)
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+    "systemd-container=$host_systemd" >/dev/null
 fi
 if [[ "${MAGCAL_WITH_BROWSER:-0}" == 1 ]] && ! command -v npm >/dev/null; then
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends npm >/dev/null

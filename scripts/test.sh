@@ -7,11 +7,12 @@
 #   fuzz    - each libFuzzer target for MAGCAL_FUZZ_SECONDS on top of its replayed corpus
 #   tsan    - the web and daemon tests (the threaded parts) under ThreadSanitizer
 #   arm64   - cross-build for arm64, the `arm64`-labelled tests under qemu-user (scripts/arm64-stage.sh)
+#   systemd - the Debian package booted in a Debian 12 container (ctest label systemd; root)
 # MAGCAL_STAGES="release asan" picks stages (default: all).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
-# arm64 runs only when named: its whole run under qemu has not been seen green yet.
+# arm64 and systemd run only when named: their whole runs have not been seen green yet.
 stages=${MAGCAL_STAGES:-"format release asan tsan fuzz"}
 jobs=${MAGCAL_JOBS:-$(nproc)}
 export MAGCAL_WITH_BROWSER=1
@@ -35,7 +36,7 @@ build() {  # build DIR [cmake args...]; $targets, when set, limits what is built
 if has release; then
   echo "== release: -Werror build and every test"
   build build/ci -DCMAKE_BUILD_TYPE=RelWithDebInfo
-  ctest --test-dir build/ci --output-on-failure -j "$jobs" --timeout 600
+  ctest --test-dir build/ci --output-on-failure -j "$jobs" --timeout 600 -LE systemd
   # hil: the build above made the bridge firmware with Debian's avr-gcc (tests/hil) and ctest
   # ran it in simavr (label hil); the default build's flash/RAM, for the log.
   make -s -C firmware OUT="$root/build/ci/firmware/default"
@@ -78,5 +79,10 @@ fi
 if has arm64; then
   echo "== arm64: cross-build, the arm64 subset under qemu-user"
   scripts/arm64-stage.sh build/arm64
+fi
+if has systemd; then
+  echo "== systemd: the .deb installed and booted under systemd-nspawn"
+  targets="magcald" build build/ci -DCMAKE_BUILD_TYPE=RelWithDebInfo
+  ctest --test-dir build/ci --output-on-failure -L systemd
 fi
 echo "== all stages passed: $stages"
