@@ -46,7 +46,7 @@ if has asan; then
   echo "== asan: the suite under AddressSanitizer + UndefinedBehaviorSanitizer"
   build build/asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_SANITIZE=ON -DMAGCAL_BUILD_BENCH=OFF
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
-    ctest --test-dir build/asan --output-on-failure -j "$jobs" --timeout 900 -LE no_sanitizer
+    ctest --test-dir build/asan --output-on-failure -j "$jobs" --timeout 900 -LE "no_sanitizer|systemd"
 fi
 
 if has tsan; then

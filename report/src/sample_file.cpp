@@ -150,6 +150,13 @@ std::optional<std::array<std::size_t, 3>> magnetometer_columns(
 }
 
 // Drops an Arduino IDE serial-monitor timestamp, "12:01:02.345 -> " (its "Show timestamp").
+// "key,value": exactly one comma, with text on both sides.
+bool is_key_value_pair(std::string_view line) {
+  const auto comma = line.find(',');
+  return comma != std::string_view::npos && comma > 0 && comma + 1 < line.size() &&
+         line.find(',', comma + 1) == std::string_view::npos;
+}
+
 std::string_view without_timestamp(std::string_view line) {
   const auto digits = [&line](std::size_t at, std::size_t count) {
     for (std::size_t i = at; i < at + count; ++i) {
@@ -229,8 +236,11 @@ class SampleFileReader {
         take_header(line_number);
         return;
       }
-      if (numbers < 3) {
-        ++file_.ignored_lines;  // a logger's metadata line before the header
+      // A logger's metadata line before the header is one "key,value" pair ("Fs,50.00",
+      // "Initialization time,60"); any other line with too few numbers is a bad sample, and
+      // says so (or is skipped with skip_bad).
+      if (numbers < 3 && is_key_value_pair(trimmed)) {
+        ++file_.ignored_lines;
         return;
       }
       state_ = ReaderState::expecting_data;
@@ -265,7 +275,7 @@ class SampleFileReader {
   void reserve(std::size_t lines) { file_.samples.reserve(lines); }
 
   SampleFile finish() {
-    if (needs_header_ && !file_.header) {
+    if (needs_header_ && !file_.header && !json_keys_) {  // JSON lines name their keys
       throw SampleFileError(0, "--columns names columns but the file has no header line");
     }
     return std::move(file_);

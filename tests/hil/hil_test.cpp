@@ -60,7 +60,8 @@ class Bench {
  public:
   explicit Bench(const std::string& elf) : rig_(elf) {
     DaemonConfig config;
-    config.args = {"--device", pty_.slave_path(), "--format", "binary"};
+    // Counts: the samples are compared with the registers the models produced, exactly.
+    config.args = {"--device", pty_.slave_path(), "--format", "binary", "--units", "counts"};
     daemon_ = std::make_unique<DaemonProcess>(config);
     daemon_->start();
     if (!daemon_->wait_healthy(30s)) throw std::runtime_error("magcald did not come up");
