@@ -112,7 +112,8 @@ Reply DaemonService::fit(const json& body) {
   options.units = stored_units;
   if (!body.is_null()) {
     if (!body.is_object()) return error_reply(400, "BAD_REQUEST", "the body must be a JSON object");
-    if (auto error = unknown_key(body, {"model", "form", "field", "units", "acceptance"})) return *error;
+    if (auto error = unknown_key(body, {"model", "form", "field", "units", "acceptance"}))
+      return *error;
     if (body.contains("units") && !body["units"].is_null()) {
       const auto units =
           body["units"].is_string() ? parse_unit(body["units"].get<std::string>()) : std::nullopt;
