@@ -42,5 +42,6 @@ target_compile_definitions(magcal_hil_tests PRIVATE
   MAGCAL_HIL_FIRMWARE_DIR="${CMAKE_CURRENT_BINARY_DIR}/firmware"
   MAGCAL_PATH="$<TARGET_FILE:magcal>")
 add_dependencies(magcal_hil_tests hil_firmware magcal)
+# The suppression names libsimavr only: a leak of ours in the rig or the models still fails.
 gtest_discover_tests(magcal_hil_tests TEST_PREFIX "hil." DISCOVERY_TIMEOUT 30
-  PROPERTIES TIMEOUT 300)
+  PROPERTIES TIMEOUT 300 ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")
