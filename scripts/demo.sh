@@ -19,7 +19,9 @@ if ! { cmake -S . -B build/demo -DCMAKE_BUILD_TYPE=Release -DMAGCAL_BUILD_TESTS=
 fi
 
 state=$(mktemp -d)
-build/demo/daemon/magcald --device sim:rate=160 --listen "127.0.0.1:$port" --state-dir "$state" \
+# gain=2: the HMC5883L's ±1.9 Ga range (820 LSB/G), the one PX4's driver sets; the simulator's
+# field then reads about 28 µT, an Earth-like field (at the chip's default gain it is 21 µT).
+build/demo/daemon/magcald --device sim:rate=160,gain=2 --listen "127.0.0.1:$port" --state-dir "$state" \
   2>"$state/magcald.log" &
 daemon=$!
 trap 'kill $daemon 2>/dev/null; wait $daemon 2>/dev/null; rm -rf "$state"' EXIT
@@ -50,7 +52,8 @@ import json, sys
 r = json.load(open(sys.argv[1]))
 c, v, q = r["calibration"], r["verification"], r["quality"]
 print("== calibrated C = K (m - b)")
-print("   b =", [round(x, 2) for x in c["b"]], "counts")
+units = r.get("units", "counts")
+print("   b =", [round(x, 3) for x in c["b"]], units, f"   field {c['field_radius']:.2f} {units}")
 for row in c["K"]:
     print("   K |", "  ".join(f"{x: .3e}" for x in row))
 print(f"   verification: center {[round(x, 4) for x in v['center']]}, radius {v['radius']:.4f}, radius std {v['radius_std']:.2e}")
