@@ -1,5 +1,5 @@
-# One fuzz target per decoder: fuzz_decoder.cpp with MAGCAL_FUZZ_FORMAT set, seed corpus in
-# fuzz/corpus/<name>/.
+# One fuzz target per decoder (fuzz_decoder.cpp with MAGCAL_FUZZ_FORMAT set) and one for the
+# ack parser (fuzz_ack.cpp, name `ack`); seed corpus in fuzz/corpus/<name>/.
 #  - MAGCAL_FUZZ=ON (clang): libFuzzer programs ${CMAKE_BINARY_DIR}/fuzz/fuzz_<name>, built with
 #    -fsanitize=fuzzer,address,undefined over their own instrumented copy of the decoders.
 #    Run: build/fuzz/fuzz/fuzz_<name> -max_total_time=45 WORKDIR fuzz/corpus/<name>
@@ -25,6 +25,13 @@ if(MAGCAL_FUZZ)
     target_link_libraries(fuzz_${name} PRIVATE magcal_protocol_fuzz magcal_warnings)
     set_target_properties(fuzz_${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
   endforeach()
+  # The ack parser (command.hpp): its own target, seed corpus fuzz/corpus/ack/.
+  add_executable(fuzz_ack fuzz_ack.cpp)
+  target_compile_definitions(fuzz_ack PRIVATE MAGCAL_LIBFUZZER=1)
+  target_compile_options(fuzz_ack PRIVATE -fsanitize=fuzzer ${_fuzz_sanitizers})
+  target_link_options(fuzz_ack PRIVATE -fsanitize=fuzzer ${_fuzz_sanitizers})
+  target_link_libraries(fuzz_ack PRIVATE magcal_protocol_fuzz magcal_warnings)
+  set_target_properties(fuzz_ack PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
 endif()
 
 if(MAGCAL_BUILD_TESTS)
@@ -37,4 +44,8 @@ if(MAGCAL_BUILD_TESTS)
     add_test(NAME fuzz.replay.${name}
              COMMAND fuzz_${name}_replay ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${name})
   endforeach()
+  add_executable(fuzz_ack_replay fuzz_ack.cpp)
+  target_link_libraries(fuzz_ack_replay PRIVATE magcal_protocol magcal_warnings)
+  set_target_properties(fuzz_ack_replay PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz/replay)
+  add_test(NAME fuzz.replay.ack COMMAND fuzz_ack_replay ${CMAKE_CURRENT_SOURCE_DIR}/corpus/ack)
 endif()

@@ -67,7 +67,7 @@ fi
 
 if has fuzz; then
   echo "== fuzz: each target for ${MAGCAL_FUZZ_SECONDS:-45} s"
-  CC=clang CXX=clang++ targets="fuzz_binary fuzz_ascii fuzz_motioncal fuzz_automatic" \
+  CC=clang CXX=clang++ targets="fuzz_binary fuzz_ascii fuzz_motioncal fuzz_automatic fuzz_ack" \
     build build/fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_FUZZ=ON -DMAGCAL_BUILD_TESTS=OFF \
     -DMAGCAL_BUILD_BENCH=OFF
   for target in build/fuzz/fuzz/fuzz_*; do

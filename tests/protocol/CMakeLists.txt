@@ -1,7 +1,7 @@
 # protocol/ tests: golden byte vectors per format, chunking, hostile input.
 # Also runs under qemu-user in CI's arm64 stage (scripts/arm64-stage.sh selects label arm64).
 set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
-add_executable(protocol_tests binary_test.cpp text_test.cpp auto_test.cpp)
+add_executable(protocol_tests binary_test.cpp text_test.cpp auto_test.cpp command_test.cpp)
 target_link_libraries(protocol_tests PRIVATE magcal_protocol GTest::gtest_main magcal_warnings)
 gtest_discover_tests(protocol_tests TEST_PREFIX "protocol.")
 

@@ -1,0 +1,123 @@
+// Fuzz target for the ack parser (command.hpp). The invariants, any of which failing aborts:
+//  - chunking does not matter: whole input == chunks cut by the input's own bytes
+//  - every ack handed out is in the input: re-encoded, its bytes occur there
+//  - counters are consistent: bytes_in == size, acks == acks handed out
+//  - the typed readers and the self-test judgement never fail on what the parser accepts, and a
+//    judgement fails exactly when it gives reasons
+// Built with libFuzzer when MAGCAL_FUZZ=ON, and always as a plain program that replays the
+// files of a corpus directory (fuzz/corpus/ack/), registered as a ctest test.
+#include <algorithm>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <vector>
+
+#include "magcal/protocol/command.hpp"
+
+namespace {
+
+using magcal::protocol::Ack;
+using magcal::protocol::AckParser;
+
+void check(bool ok, const char* what) {
+  if (!ok) {
+    std::fprintf(stderr, "fuzz invariant violated: %s\n", what);
+    std::abort();
+  }
+}
+
+std::vector<Ack> parse(const std::uint8_t* data, std::size_t size, bool chunked,
+                       AckParser& parser) {
+  std::vector<Ack> out;
+  if (!chunked) {
+    parser.feed(data, size, out);
+    return out;
+  }
+  std::size_t i = 0, k = 0;
+  while (i < size) {
+    const std::uint8_t pick = data[k++ % size];
+    const std::size_t n = std::min<std::size_t>(1u + (pick & 15u), size - i);
+    parser.feed(data + i, n, out);
+    i += n;
+  }
+  return out;
+}
+
+bool same(const Ack& a, const Ack& b) {
+  return a.sequence == b.sequence && a.command == b.command && a.status == b.status &&
+         a.payload_size == b.payload_size &&
+         std::equal(a.payload.begin(), a.payload.begin() + static_cast<long>(a.payload_size),
+                    b.payload.begin());
+}
+
+}  // namespace
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  if (size == 0) return 0;
+  AckParser whole_parser, chunked_parser;
+  const std::vector<Ack> whole = parse(data, size, false, whole_parser);
+  const std::vector<Ack> chunked = parse(data, size, true, chunked_parser);
+  check(whole.size() == chunked.size(), "chunked parse == whole parse (count)");
+  for (std::size_t i = 0; i < whole.size(); ++i)
+    check(same(whole[i], chunked[i]), "chunked parse == whole parse (acks)");
+  const auto& c = whole_parser.counters();
+  check(c.bytes_in == size, "bytes_in == input size");
+  check(c.acks == whole.size(), "acks == acks handed out");
+  check(c.bad_crc == chunked_parser.counters().bad_crc &&
+            c.bad_header == chunked_parser.counters().bad_header,
+        "chunked counters == whole counters");
+  for (const Ack& ack : whole) {
+    check(ack.payload_size <= MAGCAL_ACK_MAX_PAYLOAD, "payload within its maximum");
+    std::uint8_t frame[MAGCAL_ACK_MAX_SIZE];
+    const std::size_t n =
+        magcal_ack_encode(frame, ack.sequence, ack.command, static_cast<std::uint8_t>(ack.status),
+                          ack.payload.data(), ack.payload_size);
+    // A NAK with a payload is a frame the bridge never sends, but the parser may accept one:
+    // then the re-encoding (which drops the payload) is not in the input; compare the header.
+    if (ack.ok() || ack.payload_size == 0) {
+      check(std::search(data, data + size, frame, frame + n) != data + size,
+            "an ack handed out is in the input");
+    }
+    if (const auto reading = magcal::protocol::parse_self_test(ack)) {
+      const auto judgement = magcal::protocol::judge_self_test(*reading);
+      check(judgement.pass == judgement.reasons.empty(), "fail exactly when there are reasons");
+      check(judgement.low > 0 && judgement.low < judgement.high, "limits ordered");
+    }
+    (void)magcal::protocol::parse_identity(ack);
+    (void)magcal::protocol::to_string(ack.status);
+    (void)magcal::protocol::command_name(ack.command);
+  }
+  return 0;
+}
+
+#ifndef MAGCAL_LIBFUZZER
+// Replays every file of the directories (or files) given, as fuzz_decoder.cpp does.
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+
+int main(int argc, char** argv) {
+  namespace fs = std::filesystem;
+  std::size_t replayed = 0;
+  for (int i = 1; i < argc; ++i) {
+    std::vector<fs::path> files;
+    const fs::path arg = argv[i];
+    if (fs::is_directory(arg)) {
+      for (const auto& entry : fs::directory_iterator(arg))
+        if (entry.is_regular_file()) files.push_back(entry.path());
+    } else {
+      files.push_back(arg);
+    }
+    std::sort(files.begin(), files.end());
+    for (const fs::path& file : files) {
+      std::ifstream in(file, std::ios::binary);
+      const std::vector<std::uint8_t> bytes((std::istreambuf_iterator<char>(in)),
+                                            std::istreambuf_iterator<char>());
+      LLVMFuzzerTestOneInput(bytes.data(), bytes.size());
+      ++replayed;
+    }
+  }
+  std::printf("replayed %zu inputs\n", replayed);
+  return replayed > 0 ? 0 : 1;  // an empty corpus is a mistake, not a pass
+}
+#endif

@@ -1,0 +1,116 @@
+// Commands to a bridge and the acks it answers with (command.h is the wire definition,
+// protocol/FORMAT.md explains it). Standard C++ only, no I/O: the caller sends the bytes
+// encode_command() gives and feeds everything the bridge sends to an AckParser, next to the
+// sample decoder.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <initializer_list>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "magcal/protocol/command.h"
+#include "magcal/protocol/decoder.hpp"
+
+namespace magcal::protocol {
+
+enum class Command : std::uint8_t {
+  identify = MAGCAL_CMD_IDENTIFY,
+  set_rate = MAGCAL_CMD_SET_RATE,
+  set_range = MAGCAL_CMD_SET_RANGE,
+  stream = MAGCAL_CMD_STREAM,
+  self_test = MAGCAL_CMD_SELF_TEST,
+  reset = MAGCAL_CMD_RESET,
+};
+
+// An ack's status byte: ok, or why the bridge refused (a NAK).
+enum class AckStatus : std::uint8_t {
+  ok = MAGCAL_ACK_OK,
+  unknown_command = MAGCAL_NAK_UNKNOWN_COMMAND,
+  malformed = MAGCAL_NAK_MALFORMED,
+  bad_crc = MAGCAL_NAK_BAD_CRC,
+  unsupported_value = MAGCAL_NAK_UNSUPPORTED_VALUE,
+  not_supported = MAGCAL_NAK_NOT_SUPPORTED,
+  no_sensor = MAGCAL_NAK_NO_SENSOR,
+  sensor_error = MAGCAL_NAK_SENSOR_ERROR,
+};
+
+// "OK", "UNKNOWN_COMMAND", ..., or "NAK_0x.." for a status this host does not know.
+std::string to_string(AckStatus status);
+// "identify", "set_rate", ..., or "0x.." for an unknown code.
+std::string command_name(std::uint8_t code);
+
+// The bytes of one command frame; throws std::invalid_argument for more than
+// MAGCAL_CMD_MAX_ARGS argument bytes.
+std::vector<std::uint8_t> encode_command(std::uint16_t sequence, Command command,
+                                         std::initializer_list<std::uint8_t> args = {});
+
+// One CRC-valid ack or NAK frame.
+struct Ack {
+  std::uint16_t sequence = 0;  // the command's
+  std::uint8_t command = 0;    // the command's code as the bridge saw it
+  AckStatus status = AckStatus::ok;
+  std::array<std::uint8_t, MAGCAL_ACK_MAX_PAYLOAD> payload{};
+  std::size_t payload_size = 0;
+  bool ok() const { return status == AckStatus::ok; }
+};
+
+struct AckCounters {
+  std::uint64_t bytes_in = 0;    // bytes fed in (data frames included)
+  std::uint64_t acks = 0;        // CRC-valid ack/NAK frames handed out
+  std::uint64_t bad_crc = 0;     // ack frames whose CRC did not match
+  std::uint64_t bad_header = 0;  // ack sync with a wrong version or length
+};
+
+// Finds ack frames in the bridge's byte stream, fed in chunks of any size; every other byte
+// (data frames, heartbeats, noise) passes by. Resync as the data decoder's: on anything
+// unexpected drop ONE byte and rescan, never skip a claimed length.
+class AckParser {
+ public:
+  // Appends every complete, CRC-valid ack to `out`. Never throws for bad bytes.
+  void feed(const std::uint8_t* data, std::size_t size, std::vector<Ack>& out);
+  const AckCounters& counters() const { return counters_; }
+
+ private:
+  enum class Check { incomplete, frame, reject };
+  Check check_held();  // judges held_[0..held_size_) as the start of an ack frame
+  void push(std::uint8_t byte, std::vector<Ack>& out);
+
+  AckCounters counters_;
+  std::array<std::uint8_t, MAGCAL_ACK_MAX_SIZE> held_{};
+  std::size_t held_size_ = 0;
+};
+
+// identify's answer.
+struct BridgeIdentity {
+  unsigned firmware_major = 0, firmware_minor = 0;
+  std::optional<Chip> chip;  // nullopt: the bridge has no sensor
+  std::array<std::uint8_t, 3> chip_id_bytes{};
+  unsigned rate_hz = 0;
+  unsigned gain_code = 0;
+  bool streaming = false;
+};
+// nullopt unless `ack` is an OK identify ack with a payload of the right size.
+std::optional<BridgeIdentity> parse_identity(const Ack& ack);
+
+// self_test's answer: counts per axis in x, y, z order at `gain_code`.
+struct SelfTestReading {
+  unsigned gain_code = 0;
+  std::array<std::int16_t, 3> positive{};  // positive bias
+  std::array<std::int16_t, 3> negative{};  // negative bias
+};
+std::optional<SelfTestReading> parse_self_test(const Ack& ack);
+
+// An HMC5883L self-test judged by the datasheet limits (command.h): every axis within
+// [low, high] under positive bias and within [-high, -low] under negative bias.
+struct SelfTestJudgement {
+  bool pass = false;
+  std::int16_t low = 0, high = 0;    // counts at the reading's gain
+  std::vector<std::string> reasons;  // one per axis and bias out of its limits
+};
+SelfTestJudgement judge_self_test(const SelfTestReading& reading);
+
+}  // namespace magcal::protocol

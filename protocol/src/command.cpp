@@ -1,0 +1,204 @@
+// Command encoding, the ack parser and the typed answers (command.hpp).
+//
+// Resync policy of AckParser: the bytes held are checked as the start of an ack frame after each
+// new byte; on anything unexpected (not A5 5B, a wrong version or length, a bad CRC) the first
+// held byte is dropped and the rest rescanned. A data frame starts A5 5A, so it costs one
+// rejected byte and passes by.
+#include <cstdio>
+#include <cstring>
+#include <stdexcept>
+
+#include "magcal/protocol/command.hpp"
+
+namespace magcal::protocol {
+namespace {
+
+// Shortest and longest ack length bytes (offset 3): command, sequence, status, payload.
+constexpr std::size_t kMinAckLength = 4;
+constexpr std::size_t kMaxAckLength = 4 + MAGCAL_ACK_MAX_PAYLOAD;
+
+std::int16_t int16_be(const std::uint8_t* p) {
+  return static_cast<std::int16_t>(static_cast<std::uint16_t>((p[0] << 8) | p[1]));
+}
+
+std::string hex(unsigned value) {
+  char text[8];
+  std::snprintf(text, sizeof text, "0x%02X", value & 0xFFu);
+  return text;
+}
+
+}  // namespace
+
+std::string to_string(AckStatus status) {
+  switch (status) {
+    case AckStatus::ok:
+      return "OK";
+    case AckStatus::unknown_command:
+      return "UNKNOWN_COMMAND";
+    case AckStatus::malformed:
+      return "MALFORMED";
+    case AckStatus::bad_crc:
+      return "BAD_CRC";
+    case AckStatus::unsupported_value:
+      return "UNSUPPORTED_VALUE";
+    case AckStatus::not_supported:
+      return "NOT_SUPPORTED";
+    case AckStatus::no_sensor:
+      return "NO_SENSOR";
+    case AckStatus::sensor_error:
+      return "SENSOR_ERROR";
+  }
+  return "NAK_" + hex(static_cast<unsigned>(status));
+}
+
+std::string command_name(std::uint8_t code) {
+  switch (code) {
+    case MAGCAL_CMD_IDENTIFY:
+      return "identify";
+    case MAGCAL_CMD_SET_RATE:
+      return "set_rate";
+    case MAGCAL_CMD_SET_RANGE:
+      return "set_range";
+    case MAGCAL_CMD_STREAM:
+      return "stream";
+    case MAGCAL_CMD_SELF_TEST:
+      return "self_test";
+    case MAGCAL_CMD_RESET:
+      return "reset";
+    default:
+      return hex(code);
+  }
+}
+
+std::vector<std::uint8_t> encode_command(std::uint16_t sequence, Command command,
+                                         std::initializer_list<std::uint8_t> args) {
+  if (args.size() > MAGCAL_CMD_MAX_ARGS)
+    throw std::invalid_argument("a command carries at most 4 argument bytes");
+  std::vector<std::uint8_t> frame(MAGCAL_COMMAND_MAX_SIZE);
+  const std::size_t size = magcal_command_encode(
+      frame.data(), sequence, static_cast<std::uint8_t>(command), args.begin(), args.size());
+  frame.resize(size);
+  return frame;
+}
+
+void AckParser::feed(const std::uint8_t* data, std::size_t size, std::vector<Ack>& out) {
+  counters_.bytes_in += size;
+  std::size_t i = 0;
+  while (i < size) {
+    if (held_size_ == 0) {  // nothing held: skip to the next possible sync byte
+      const void* found = std::memchr(data + i, MAGCAL_FRAME_SYNC0, size - i);
+      if (found == nullptr) return;
+      i = static_cast<std::size_t>(static_cast<const std::uint8_t*>(found) - data);
+    }
+    push(data[i++], out);
+  }
+}
+
+AckParser::Check AckParser::check_held() {
+  const std::uint8_t* h = held_.data();
+  const std::size_t n = held_size_;
+  if (h[0] != MAGCAL_FRAME_SYNC0) return Check::reject;
+  if (n < 2) return Check::incomplete;
+  if (h[1] != MAGCAL_ACK_SYNC1) return Check::reject;
+  if (n < 3) return Check::incomplete;
+  if (h[2] != MAGCAL_COMMAND_VERSION) {
+    ++counters_.bad_header;
+    return Check::reject;
+  }
+  if (n < 4) return Check::incomplete;
+  const std::size_t length = h[3];
+  if (length < kMinAckLength || length > kMaxAckLength) {
+    ++counters_.bad_header;
+    return Check::reject;
+  }
+  const std::size_t frame_size = 4 + length + 2;
+  if (n < frame_size) return Check::incomplete;
+  const auto sent = static_cast<std::uint16_t>((h[4 + length] << 8) | h[5 + length]);
+  if (magcal_crc16_ccitt_false(h + 2, 2 + length) != sent) {
+    ++counters_.bad_crc;
+    return Check::reject;
+  }
+  return Check::frame;
+}
+
+void AckParser::push(std::uint8_t byte, std::vector<Ack>& out) {
+  held_[held_size_++] = byte;
+  while (held_size_ > 0) {
+    const Check check = check_held();
+    if (check == Check::incomplete) return;
+    if (check == Check::frame) {
+      Ack ack;
+      ack.sequence = static_cast<std::uint16_t>((held_[4] << 8) | held_[5]);
+      ack.command = held_[6];
+      ack.status = static_cast<AckStatus>(held_[7]);
+      ack.payload_size = held_[3] - kMinAckLength;
+      std::memcpy(ack.payload.data(), held_.data() + 8, ack.payload_size);
+      out.push_back(ack);
+      ++counters_.acks;
+      held_size_ = 0;
+      return;
+    }
+    // Rejected: drop the first byte and judge the rest again.
+    std::memmove(held_.data(), held_.data() + 1, held_size_ - 1);
+    --held_size_;
+  }
+}
+
+std::optional<BridgeIdentity> parse_identity(const Ack& ack) {
+  if (!ack.ok() || ack.command != MAGCAL_CMD_IDENTIFY ||
+      ack.payload_size != MAGCAL_IDENTIFY_PAYLOAD)
+    return std::nullopt;
+  const std::uint8_t* p = ack.payload.data();
+  BridgeIdentity id;
+  id.firmware_major = p[0];
+  id.firmware_minor = p[1];
+  if (p[2] == MAGCAL_CHIP_HMC5883L) {
+    id.chip = Chip::hmc5883l;
+  } else if (p[2] == MAGCAL_CHIP_QMC5883L) {
+    id.chip = Chip::qmc5883l;
+  } else if (p[2] != MAGCAL_CHIP_NONE) {
+    return std::nullopt;
+  }
+  id.chip_id_bytes = {p[3], p[4], p[5]};
+  id.rate_hz = p[6];
+  id.gain_code = p[7];
+  id.streaming = (p[8] & MAGCAL_IDENTIFY_FLAG_STREAMING) != 0;
+  return id;
+}
+
+std::optional<SelfTestReading> parse_self_test(const Ack& ack) {
+  if (!ack.ok() || ack.command != MAGCAL_CMD_SELF_TEST ||
+      ack.payload_size != MAGCAL_SELF_TEST_PAYLOAD)
+    return std::nullopt;
+  const std::uint8_t* p = ack.payload.data();
+  if (p[0] > 7) return std::nullopt;  // not an HMC5883L gain code
+  SelfTestReading reading;
+  reading.gain_code = p[0];
+  for (std::size_t axis = 0; axis < 3; ++axis) {
+    reading.positive[axis] = int16_be(p + 1 + 2 * axis);
+    reading.negative[axis] = int16_be(p + 7 + 2 * axis);
+  }
+  return reading;
+}
+
+SelfTestJudgement judge_self_test(const SelfTestReading& reading) {
+  SelfTestJudgement judgement;
+  magcal_hmc5883l_self_test_limits(reading.gain_code, &judgement.low, &judgement.high);
+  static constexpr const char* kAxis[3] = {"x", "y", "z"};
+  const int low = judgement.low, high = judgement.high;
+  for (std::size_t axis = 0; axis < 3; ++axis) {
+    const int pos = reading.positive[axis], neg = reading.negative[axis];
+    if (pos < low || pos > high)
+      judgement.reasons.push_back(std::string(kAxis[axis]) + " positive bias " +
+                                  std::to_string(pos) + " counts outside " + std::to_string(low) +
+                                  ".." + std::to_string(high));
+    if (neg > -low || neg < -high)
+      judgement.reasons.push_back(std::string(kAxis[axis]) + " negative bias " +
+                                  std::to_string(neg) + " counts outside " + std::to_string(-high) +
+                                  ".." + std::to_string(-low));
+  }
+  judgement.pass = judgement.reasons.empty();
+  return judgement;
+}
+
+}  // namespace magcal::protocol
