@@ -26,8 +26,11 @@ const uint8_t kControl2RollOver = 0x40;   // ROL_PNT
 // The datasheet asks for SET/RESET period FBR = 0x01.
 const uint8_t kSetResetPeriod = 0x01;
 
+uint8_t g_rate_hz = MAGCAL_BRIDGE_QMC_ODR_HZ;
+uint8_t g_gain_code = kQmcDefaultGainCode;
+
 uint8_t odr_code() {
-  switch (MAGCAL_BRIDGE_QMC_ODR_HZ) {
+  switch (g_rate_hz) {
     case 10:
       return 0;
     case 50:
@@ -41,10 +44,10 @@ uint8_t odr_code() {
 
 // CR1: OSR = 00 (512, the least noise), RNG, ODR, MODE = 01 (continuous).
 uint8_t control1() {
-  return static_cast<uint8_t>((kQmcGainCode << 4) | (odr_code() << 2) | 0x01);
+  return static_cast<uint8_t>((g_gain_code << 4) | (odr_code() << 2) | 0x01);
 }
 
-const uint32_t kPeriodUs = 1000000UL / MAGCAL_BRIDGE_QMC_ODR_HZ;
+uint32_t g_period_us = 1000000UL / MAGCAL_BRIDGE_QMC_ODR_HZ;
 const uint32_t kPollEveryUs = 1000;  // >= 5 polls per period even at 200 Hz
 
 uint32_t g_last_poll_us = 0;
@@ -63,7 +66,26 @@ uint8_t clamp(uint32_t n) {
   return static_cast<uint8_t>(n > 255 ? 255 : n);
 }
 
+const uint8_t kControl2SoftReset = 0x80;  // SOFT_RST, bit 7
+
 }  // namespace
+
+uint8_t qmc_rate_hz() {
+  return g_rate_hz;
+}
+uint8_t qmc_gain_code() {
+  return g_gain_code;
+}
+
+void qmc_defaults() {
+  g_rate_hz = MAGCAL_BRIDGE_QMC_ODR_HZ;
+  g_period_us = 1000000UL / g_rate_hz;
+  g_gain_code = kQmcDefaultGainCode;
+}
+
+bool qmc_soft_reset() {
+  return i2c_write(kAddress, kRegControl2, kControl2SoftReset);
+}
 
 bool qmc_detect(uint32_t now_us) {
   uint8_t id = 0;
@@ -73,6 +95,10 @@ bool qmc_detect(uint32_t now_us) {
       !i2c_write(kAddress, kRegControl1, control1())) {
     return false;
   }
+  return qmc_restart(now_us);
+}
+
+bool qmc_restart(uint32_t now_us) {
   g_last_poll_us = now_us;
   g_last_poll_ok = false;
   g_have_fresh = false;
@@ -80,8 +106,36 @@ bool qmc_detect(uint32_t now_us) {
   return true;
 }
 
+void qmc_flush(Poll& out) {
+  // A result held back (DOR) and one placed but not read yet both go out now, at the gain they
+  // were made with; the loss count before the held one is unknown here and taken as none.
+  out.gain_code = g_gain_code;
+  if (g_have_held) {
+    for (uint8_t i = 0; i < 6; ++i) out.earlier_registers[i] = g_held[i];
+    out.earlier = true;
+    g_have_held = false;
+  }
+  uint8_t bytes[7];
+  if (i2c_read(kAddress, kRegStatus, bytes, sizeof bytes) && (bytes[0] & kStatusDataReady) != 0) {
+    for (uint8_t i = 0; i < 6; ++i) out.registers[i] = bytes[1 + i];
+    out.reading = true;
+  }
+}
+
+bool qmc_set_rate(uint8_t rate_hz) {
+  g_rate_hz = rate_hz;
+  g_period_us = 1000000UL / rate_hz;
+  return i2c_write(kAddress, kRegControl1, control1());
+}
+
+bool qmc_set_gain(uint8_t gain_code) {
+  g_gain_code = gain_code;
+  return i2c_write(kAddress, kRegControl1, control1());
+}
+
 Poll qmc_poll(uint32_t now_us) {
   Poll poll;
+  poll.gain_code = g_gain_code;
   if (now_us - g_last_poll_us < kPollEveryUs) return poll;
   g_last_poll_us = now_us;
   uint8_t bytes[7];
@@ -108,7 +162,7 @@ Poll qmc_poll(uint32_t now_us) {
   const bool fresh = previous_ok && !skipped;
   if (g_have_fresh && (fresh || g_have_held)) {
     // Results placed since the last fresh one, this one included, less those read.
-    const uint32_t placed = (now_us - g_fresh_us + kPeriodUs / 2) / kPeriodUs;
+    const uint32_t placed = (now_us - g_fresh_us + g_period_us / 2) / g_period_us;
     const uint32_t read = g_read_since_fresh + 1u;
     lost = clamp(placed > read ? placed - read : 0);
   }

@@ -7,6 +7,7 @@ namespace bridge {
 
 struct Poll {
   bool reading = false;   // registers[] hold a new measurement, never sent before
+  uint8_t gain_code = 0;  // the gain the measurement in registers[] (and earlier_) was made at
   uint8_t lost = 0;       // measurements lost before this poll (read failures, missed slots)
   bool asked = false;     // the chip was addressed in this poll (else: not time yet)
   bool answered = false;  // ... and it acknowledged; asked but not answered: a gap, or unplugged

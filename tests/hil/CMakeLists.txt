@@ -35,7 +35,7 @@ add_library(magcal_hil_rig STATIC avr_rig.cpp chip_model.cpp field.cpp hmc5883l_
   qmc5883l_model.cpp)
 target_link_libraries(magcal_hil_rig PUBLIC PkgConfig::SIMAVR PRIVATE magcal_warnings)
 
-add_executable(magcal_hil_tests hil_test.cpp)
+add_executable(magcal_hil_tests hil_test.cpp command_hil_test.cpp)
 target_link_libraries(magcal_hil_tests PRIVATE magcal_hil_rig magcal_test_support magcal_protocol
   GTest::gtest_main Threads::Threads magcal_warnings)
 target_compile_definitions(magcal_hil_tests PRIVATE

@@ -54,6 +54,7 @@ AvrRig::AvrRig(const std::string& elf_path) {
   avr_ioctl(avr_, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
   avr_irq_register_notify(avr_io_getirq(avr_, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
                           &AvrRig::on_uart, this);
+  uart_in_ = avr_io_getirq(avr_, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
 
   avr_irq_register_notify(avr_io_getirq(avr_, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT),
                           &AvrRig::on_twi, this);
@@ -114,6 +115,12 @@ std::vector<std::uint8_t> AvrRig::take_uart_bytes() {
   std::vector<std::uint8_t> out;
   out.swap(uart_);
   return out;
+}
+
+void AvrRig::send_uart(const std::vector<std::uint8_t>& bytes) {
+  // Commands are at most 13 bytes; the FIFO's 64 leave room for several queued at once.
+  if (bytes.size() > 48) throw std::runtime_error("more bytes than simavr's UART FIFO holds");
+  for (std::uint8_t byte : bytes) avr_raise_irq(uart_in_, byte);
 }
 
 void AvrRig::set_sda(bool high) {

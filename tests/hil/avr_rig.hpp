@@ -41,6 +41,9 @@ class AvrRig {
 
   // Bytes the UART has sent since the last call.
   std::vector<std::uint8_t> take_uart_bytes();
+  // Bytes for the UART to receive (the host's side of the line), in order at the line's rate.
+  // simavr's receive FIFO holds 64; more at once is the caller's mistake (throws).
+  void send_uart(const std::vector<std::uint8_t>& bytes);
 
  private:
   static void on_twi(avr_irq_t* irq, std::uint32_t value, void* param);
@@ -53,6 +56,7 @@ class AvrRig {
 
   avr_t* avr_ = nullptr;
   avr_irq_t* twi_in_ = nullptr;
+  avr_irq_t* uart_in_ = nullptr;
   void* twi_ = nullptr;  // simavr's avr_twi_t, for stalling it while SDA is held
   std::vector<I2cDevice*> devices_;
   I2cDevice* current_ = nullptr;  // addressed in the open transaction

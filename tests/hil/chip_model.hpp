@@ -16,6 +16,11 @@ struct Measurement {
   std::int16_t x = 0, y = 0, z = 0;  // counts, as a decoder reads them from the registers
   bool overflow = false;             // the chip flagged it (HMC -4096, QMC OVL + saturation)
   bool read = false;                 // the master read all six data registers of it at least once
+  // A reading of the field, for a frame. False for what a bridge must read and throw away: an
+  // HMC5883L self-test (bias) measurement, or the first one after a gain write (datasheet: it
+  // keeps the previous gain).
+  bool for_frame = true;
+  std::uint8_t gain_code = 0;  // the gain it was made at
 };
 
 class ChipModel : public I2cDevice {

@@ -20,6 +20,10 @@ constexpr std::uint32_t kRdyLowUs = 250;
 // CRB gain code GN -> LSB per gauss (datasheet, "Gain Settings").
 constexpr std::array<double, 8> kLsbPerGauss = {1370, 1090, 820, 660, 440, 390, 330, 230};
 constexpr std::int16_t kOverflow = -4096;
+// Self-test bias field in gauss, X, Y, Z (datasheet, "Self Test Operation": 1.16 Ga on X and Y,
+// 1.08 Ga on Z, e.g. 452 and 421 counts at gain 5).
+constexpr std::array<double, 3> kBiasGauss = {1.16, 1.16, 1.08};
+constexpr std::uint8_t kBiasPositive = 0x01, kBiasNegative = 0x02;
 
 std::int16_t to_counts(double gauss, double lsb_per_gauss) {
   const double counts = std::round(gauss * lsb_per_gauss);
@@ -63,6 +67,7 @@ void Hmc5883lModel::write_register(std::uint8_t reg, std::uint8_t value) {
   if (reg == kRegConfigA || reg == kRegConfigB) {
     reg_[reg] = value;
     if (reg == kRegConfigA) lock_ = false;
+    if (reg == kRegConfigB) gain_written_ = true;
     return;
   }
   if (reg != kRegMode) return;  // the rest is read-only
@@ -74,6 +79,11 @@ void Hmc5883lModel::write_register(std::uint8_t reg, std::uint8_t value) {
     if (measuring_) return;  // already measuring: the running measurement goes on
     measuring_ = true;
     ++triggers_;
+    // The first measurement after a gain write is made at the previous gain.
+    measuring_gain_ = effective_gain_;
+    measuring_settles_ = gain_written_;
+    if (gain_written_) effective_gain_ = static_cast<std::uint8_t>((reg_[kRegConfigB] >> 5) & 0x07);
+    gain_written_ = false;
     avr_cycle_timer_register_usec(avr_, kMeasurementUs - kRdyLowUs, &Hmc5883lModel::on_rdy_low,
                                   this);
   } else if (mode == 0x00) {
@@ -102,15 +112,29 @@ void Hmc5883lModel::place_result() {
     return;
   }
   const std::uint64_t t = now_us();
-  const Gauss3 b = field_at(t);
+  Gauss3 b = field_at(t);
   const double scale = field_scale(t);
-  const double lsb = kLsbPerGauss[(reg_[kRegConfigB] >> 5) & 0x07];
+  const std::uint8_t bias = reg_[kRegConfigA] & 0x03;
+  if (bias == kBiasPositive || bias == kBiasNegative) {
+    for (std::size_t i = 0; i < 3; ++i)
+      b[i] = bias == kBiasPositive ? kBiasGauss[i] : -kBiasGauss[i];
+  } else {
+    for (double& axis : b) axis *= scale;
+  }
+  const double lsb = kLsbPerGauss[measuring_gain_];
   Measurement m;
   m.t_us = t;
-  m.x = to_counts(b[0] * scale, lsb);
-  m.y = to_counts(b[1] * scale, lsb);
-  m.z = to_counts(b[2] * scale, lsb);
+  m.gain_code = measuring_gain_;
+  m.for_frame = !measuring_settles_ && bias != kBiasPositive && bias != kBiasNegative;
+  m.x = to_counts(b[0], lsb);
+  m.y = to_counts(b[1], lsb);
+  m.z = to_counts(b[2], lsb);
+  if (broken_axis_ == 0) m.x = broken_counts_;
+  if (broken_axis_ == 1) m.y = broken_counts_;
+  if (broken_axis_ == 2) m.z = broken_counts_;
   m.overflow = m.x == kOverflow || m.y == kOverflow || m.z == kOverflow;
+  if (bias == kBiasPositive || bias == kBiasNegative)
+    last_bias_[bias == kBiasPositive ? 0 : 1] = {m.x, m.y, m.z};
   const std::int16_t order[3] = {m.x, m.z, m.y};  // the chip's register order: X, Z, Y
   for (std::size_t i = 0; i < 3; ++i) {
     const auto u = static_cast<std::uint16_t>(order[i]);

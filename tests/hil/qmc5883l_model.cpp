@@ -107,6 +107,7 @@ void Qmc5883lModel::place_result() {
   const double lsb = kLsbPerGauss[(reg_[kRegControl1] >> 4) & 0x03];
   Measurement m;
   m.t_us = t;
+  m.gain_code = static_cast<std::uint8_t>((reg_[kRegControl1] >> 4) & 0x03);
   bool overflow = false;
   m.x = to_counts(b[0] * scale, lsb, overflow);
   m.y = to_counts(b[1] * scale, lsb, overflow);

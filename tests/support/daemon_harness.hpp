@@ -47,6 +47,9 @@ class PtyPair {
 
   const std::string& slave_path() const { return slave_path_; }
   int master_fd() const { return master_fd_; }
+  // Our own fd on the slave side: what is written to it reaches the master, as the daemon's
+  // writes do (the bridge's receive direction).
+  int slave_fd() const { return slave_fd_; }
   bool is_open() const { return master_fd_ >= 0; }
   // Writes all bytes to the master (blocking until the pty buffer takes them).
   void write(const std::vector<std::uint8_t>& bytes);
