@@ -326,6 +326,7 @@ json DaemonService::status() {
         {"stale", device.stale},
         {"reconnects", device.reconnects},
         {"sensor", to_string(device.sensor)},
+        {"bridge", device_routes_ ? device_routes_->status_json() : json(nullptr)},
         {"error", device.error ? json(*device.error) : json(nullptr)}}},
       {"session", std::move(store["session"])},
       {"counters",
@@ -377,6 +378,16 @@ Reply DaemonService::session_result(const std::string& id,
   const auto result = store_.session_result(id);
   if (!result) return error_reply(404, "NO_RESULT", "session '" + id + "' has no fit yet");
   return export_reply(*result, format);
+}
+
+Reply DaemonService::device() {
+  return device_routes_ ? device_routes_->device() : web::Service::device();
+}
+Reply DaemonService::device_config(const json& body) {
+  return device_routes_ ? device_routes_->configure(body) : web::Service::device_config(body);
+}
+Reply DaemonService::selftest() {
+  return device_routes_ ? device_routes_->self_test() : web::Service::selftest();
 }
 
 std::string DaemonService::metrics() {

@@ -10,6 +10,7 @@
 
 #include <filesystem>
 #include "device_reader.hpp"
+#include "device_routes.hpp"
 
 #include "magcal/report/acceptance.hpp"
 #include "magcal/web/service.hpp"
@@ -38,6 +39,12 @@ class DaemonService final : public web::Service {
   web::Reply session_result(const std::string& id,
                             const std::optional<std::string>& format) override;
   std::string metrics() override;
+  web::Reply device() override;
+  web::Reply device_config(const nlohmann::json& body) override;
+  web::Reply selftest() override;
+
+  // The bridge's command routes; call before the server starts. Without: 501 for them.
+  void set_device_routes(DeviceRoutes* routes) { device_routes_ = routes; }
 
   // The config's [acceptance] limits; call before the server starts (read by HTTP workers).
   void set_acceptance(report::AcceptanceLimits limits);
@@ -60,6 +67,7 @@ class DaemonService final : public web::Service {
   std::atomic<std::uint64_t> acceptance_passed_{0};
   std::atomic<std::uint64_t> acceptance_failed_{0};
   std::filesystem::path state_dir_;
+  DeviceRoutes* device_routes_ = nullptr;
 };
 
 // Reply for a stored result in the requested export format (400 for an unknown format).

@@ -4,9 +4,12 @@
 
 #include <boost/asio/buffer.hpp>
 #include <boost/asio/error.hpp>
+#include <boost/asio/post.hpp>
+#include <boost/asio/write.hpp>
 
 #include "log.hpp"
 #include "serial_port.hpp"
+#include "utc_time.hpp"
 
 namespace magcal::daemon {
 
@@ -15,6 +18,12 @@ namespace asio = boost::asio;
 namespace {
 // First reopen delay after a disconnect; doubles up to reconnect_max.
 constexpr std::chrono::milliseconds kFirstBackoff{100};
+// identify at connect: a bridge answers in a few ms (~3 ms on the simulated AVR at 115200
+// baud); one that stays silent this long has no commands.
+constexpr std::chrono::milliseconds kIdentifyTimeout{1000};
+// At most this many commands wait at once; more are refused (a client flooding the API must
+// not grow the table without bound).
+constexpr std::size_t kMaxPending = 16;
 }  // namespace
 
 protocol::DecoderCounters operator+(const protocol::DecoderCounters& a,
@@ -87,6 +96,7 @@ void DeviceReader::start() {
   log::info("device " + config_.display_path + " open at " + std::to_string(config_.baud) +
             " baud");
   read_more();
+  identify_on_connect();
 }
 
 void DeviceReader::close_port() {
@@ -97,6 +107,7 @@ void DeviceReader::close_port() {
 void DeviceReader::stop() {
   stopping_ = true;
   reopen_timer_.cancel();
+  fail_pending();
   close_port();
   std::lock_guard lock(status_mutex_);
   connected_ = false;
@@ -134,6 +145,7 @@ void DeviceReader::try_open() {
   log::info("device " + config_.display_path + (ever_connected_ ? " reconnected" : " connected"));
   ever_connected_ = true;
   read_more();
+  identify_on_connect();
 }
 
 void DeviceReader::schedule_reopen() {
@@ -181,7 +193,13 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
       log::warning("device " + config_.display_path + ": bridge connected, no sensor");
     if (sensor == SensorState::present && was == SensorState::none)
       log::info("device " + config_.display_path + ": sensor found");
-    if (!samples_.empty()) store_.add_samples(samples_, now);
+    if (!samples_.empty()) {
+      track_gain(samples_);
+      store_.add_samples(samples_, now);
+    }
+    acks_.clear();
+    ack_parser_.feed(buffer_.data(), bytes, acks_);
+    if (!acks_.empty()) on_acks(acks_);
   }
   if (error) {
     // EOF (a tty whose other side went away) or EIO (a pulled USB cable, a closed pty master).
@@ -193,10 +211,15 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
 }
 
 void DeviceReader::disconnect(const std::string& reason) {
+  fail_pending();
   close_port();
+  ack_parser_ = {};
+  last_gain_.reset();
   {
     std::lock_guard lock(status_mutex_);
     connected_ = false;
+    identity_.reset();
+    commands_unanswered_ = false;
     base_counters_ = base_counters_ + current_counters_;
     current_counters_ = {};
     error_ = "disconnected: " + reason;
@@ -258,6 +281,165 @@ void DeviceReader::check_stale() {
   if (!now.stale && logged_stale_ && now.connected)
     log::info("device " + config_.display_path + " sends again");
   logged_stale_ = now.stale;
+}
+
+}  // namespace magcal::daemon
+
+namespace magcal::daemon {
+
+std::future<CommandResult> DeviceReader::send_command(protocol::Command command,
+                                                      std::vector<std::uint8_t> args,
+                                                      std::chrono::milliseconds timeout) {
+  auto promise = std::make_shared<std::promise<CommandResult>>();
+  std::future<CommandResult> future = promise->get_future();
+  asio::post(io_, [this, command, args = std::move(args), timeout, promise] {
+    start_command(command, args, timeout,
+                  [promise](CommandResult result) { promise->set_value(std::move(result)); });
+  });
+  return future;
+}
+
+void DeviceReader::start_command(protocol::Command command, const std::vector<std::uint8_t>& args,
+                                 std::chrono::milliseconds timeout,
+                                 std::function<void(CommandResult)> done) {
+  CommandResult refused;
+  refused.outcome = CommandResult::Outcome::disconnected;
+  if (stopping_ || !stream_.is_open() || args.size() > MAGCAL_CMD_MAX_ARGS) return done(refused);
+  if (pending_.size() >= kMaxPending) {
+    refused.outcome = CommandResult::Outcome::timeout;  // busy: as good as no answer
+    return done(refused);
+  }
+  const std::uint16_t sequence = next_sequence_++;
+  std::vector<std::uint8_t> frame(MAGCAL_COMMAND_MAX_SIZE);
+  frame.resize(magcal_command_encode(frame.data(), sequence, static_cast<std::uint8_t>(command),
+                                     args.data(), args.size()));
+  Pending pending;
+  pending.command = static_cast<std::uint8_t>(command);
+  pending.sent_at = Clock::now();
+  pending.timer = std::make_unique<asio::steady_timer>(io_);
+  pending.done = std::move(done);
+  pending.timer->expires_after(timeout);
+  pending.timer->async_wait([this, sequence](const boost::system::error_code& error) {
+    if (error) return;  // cancelled: answered or failed already
+    const auto found = pending_.find(sequence);
+    if (found == pending_.end()) return;
+    auto finished = std::move(found->second.done);
+    pending_.erase(found);
+    finished(CommandResult{});  // timeout
+  });
+  pending_.emplace(sequence, std::move(pending));
+  write_queue_.push_back(std::move(frame));
+  if (!writing_) write_next();
+}
+
+void DeviceReader::write_next() {
+  if (write_queue_.empty() || !stream_.is_open()) {
+    writing_ = false;
+    return;
+  }
+  writing_ = true;
+  asio::async_write(stream_, asio::buffer(write_queue_.front()),
+                    [this](const boost::system::error_code& error, std::size_t) {
+                      if (error == asio::error::operation_aborted) {
+                        writing_ = false;
+                        return;  // the port closed: fail_pending() ended the commands
+                      }
+                      if (!write_queue_.empty()) write_queue_.pop_front();
+                      if (error) {
+                        log::warning("device " + config_.display_path +
+                                     ": writing a command failed: " + error.message());
+                      }
+                      write_next();
+                    });
+}
+
+void DeviceReader::on_acks(const std::vector<protocol::Ack>& acks) {
+  const auto now = Clock::now();
+  for (const protocol::Ack& ack : acks) {
+    const auto found = pending_.find(ack.sequence);
+    // An answer to nothing we wait for (late after a timeout, or another host's): dropped.
+    if (found == pending_.end()) continue;
+    // A NAK BAD_CRC echoes a damaged code; anything else must name the command sent.
+    if (ack.command != found->second.command && ack.status != protocol::AckStatus::bad_crc)
+      continue;
+    if (ack.ok() && ack.command == MAGCAL_CMD_IDENTIFY) {  // whoever asked, keep what it says
+      std::lock_guard lock(status_mutex_);
+      identity_ = protocol::parse_identity(ack);
+      commands_unanswered_ = false;
+    }
+    CommandResult result;
+    result.outcome = CommandResult::Outcome::answered;
+    result.ack = ack;
+    result.round_trip_ms =
+        std::chrono::duration<double, std::milli>(now - found->second.sent_at).count();
+    found->second.timer->cancel();
+    auto finished = std::move(found->second.done);
+    pending_.erase(found);
+    finished(std::move(result));
+  }
+}
+
+void DeviceReader::fail_pending() {
+  auto pending = std::move(pending_);
+  pending_.clear();
+  write_queue_.clear();
+  for (auto& [sequence, command] : pending) {
+    command.timer->cancel();
+    CommandResult result;
+    result.outcome = CommandResult::Outcome::disconnected;
+    command.done(result);
+  }
+}
+
+void DeviceReader::identify_on_connect() {
+  // Text formats have no commands; `automatic` may still be a binary bridge.
+  if (config_.format != protocol::Format::binary && config_.format != protocol::Format::automatic)
+    return;
+  start_command(protocol::Command::identify, {}, kIdentifyTimeout, [this](CommandResult result) {
+    std::lock_guard lock(status_mutex_);
+    if (result.outcome == CommandResult::Outcome::answered && result.ack) {
+      identity_ = protocol::parse_identity(*result.ack);
+      commands_unanswered_ = false;
+    } else if (result.outcome == CommandResult::Outcome::timeout) {
+      commands_unanswered_ = true;
+    }
+  });
+}
+
+void DeviceReader::track_gain(const std::vector<protocol::Sample>& samples) {
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    const protocol::Sample& sample = samples[i];
+    if (!sample.gain_code) continue;
+    if (last_gain_ && *last_gain_ != *sample.gain_code) {
+      GainChange change;
+      change.at_utc = utc_iso8601(std::chrono::system_clock::now());
+      // This batch is not in the store yet: the first sample at the new gain is number i of it.
+      change.session_samples = store_.figures().session_samples + i;
+      change.from = *last_gain_;
+      change.to = *sample.gain_code;
+      log::info("device " + config_.display_path + ": gain code " + std::to_string(change.from) +
+                " -> " + std::to_string(change.to) + " (samples converted by their own gain)");
+      std::lock_guard lock(status_mutex_);
+      gain_changes_.push_back(change);
+      if (identity_) identity_->gain_code = change.to;
+    }
+    last_gain_ = sample.gain_code;
+  }
+}
+
+std::optional<protocol::BridgeIdentity> DeviceReader::identity() const {
+  std::lock_guard lock(status_mutex_);
+  return identity_;
+}
+
+bool DeviceReader::commands_unanswered() const {
+  std::lock_guard lock(status_mutex_);
+  return commands_unanswered_;
+}
+
+std::vector<GainChange> DeviceReader::gain_changes() const {
+  std::lock_guard lock(status_mutex_);
+  return gain_changes_;
 }
 
 }  // namespace magcal::daemon

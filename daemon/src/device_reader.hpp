@@ -9,6 +9,10 @@
 #include <array>
 #include <chrono>
 #include <cstdint>
+#include <deque>
+#include <functional>
+#include <future>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -19,6 +23,7 @@
 #include <boost/asio/posix/stream_descriptor.hpp>
 #include <boost/asio/steady_timer.hpp>
 
+#include "magcal/protocol/command.hpp"
 #include "magcal/protocol/decoder.hpp"
 #include "session_store.hpp"
 
@@ -57,6 +62,26 @@ struct DeviceStatus {
   protocol::DecoderCounters counters;  // cumulative over all connections
 };
 
+// How a command to the bridge ended.
+struct CommandResult {
+  enum class Outcome {
+    answered,      // an ack or NAK came: `ack`
+    timeout,       // no answer within the timeout
+    disconnected,  // the device is not open, or went away before the answer
+  };
+  Outcome outcome = Outcome::timeout;
+  std::optional<protocol::Ack> ack;
+  double round_trip_ms = 0;  // command written to ack decoded (answered only)
+};
+
+// A change of the frames' gain code while connected (a bridge reset, another tool): samples
+// are converted by each frame's own gain, and the change is recorded.
+struct GainChange {
+  std::string at_utc;
+  std::uint64_t session_samples = 0;  // the session's sample count when it was seen
+  unsigned from = 0, to = 0;          // gain codes
+};
+
 class DeviceReader {
  public:
   using Clock = std::chrono::steady_clock;
@@ -81,6 +106,18 @@ class DeviceReader {
   // Logs stale transitions (called by the housekeeping timer).
   void check_stale();
 
+  // Commands (protocol/FORMAT.md). Any thread may ask; the I/O thread writes the frame without
+  // blocking (a queue and async_write) and matches the ack by sequence number in its read
+  // handler, so the serial read loop never waits. The future is ready on the answer, the
+  // timeout or a disconnect.
+  std::future<CommandResult> send_command(protocol::Command command, std::vector<std::uint8_t> args,
+                                          std::chrono::milliseconds timeout);
+  // What identify said on this connection (asked at every connect), nullopt before an answer.
+  std::optional<protocol::BridgeIdentity> identity() const;
+  // True once identify went unanswered on this connection: a bridge without commands.
+  bool commands_unanswered() const;
+  std::vector<GainChange> gain_changes() const;
+
  private:
   void try_open();
   void schedule_reopen();
@@ -89,6 +126,22 @@ class DeviceReader {
   void disconnect(const std::string& reason);
   protocol::DecoderOptions decoder_options() const;
   void close_port();  // clears TIOCEXCL, closes (no-op when closed)
+  // I/O thread: queue a command frame, with `done` called once (answer, timeout, disconnect).
+  void start_command(protocol::Command command, const std::vector<std::uint8_t>& args,
+                     std::chrono::milliseconds timeout, std::function<void(CommandResult)> done);
+  void write_next();
+  void on_acks(const std::vector<protocol::Ack>& acks);
+  void fail_pending();  // disconnect: every pending command ends `disconnected`
+  void identify_on_connect();
+  void track_gain(const std::vector<protocol::Sample>& samples);
+
+  // One command waiting for its ack (I/O thread only).
+  struct Pending {
+    std::uint8_t command = 0;
+    Clock::time_point sent_at;
+    std::unique_ptr<boost::asio::steady_timer> timer;
+    std::function<void(CommandResult)> done;
+  };
 
   boost::asio::io_context& io_;
   const DeviceConfig config_;
@@ -103,6 +156,13 @@ class DeviceReader {
   std::optional<std::string> last_logged_error_;
   bool ever_connected_ = false;
   bool logged_stale_ = false;
+  protocol::AckParser ack_parser_;            // per connection, beside decoder_
+  std::vector<protocol::Ack> acks_;           // reused per read
+  std::map<std::uint16_t, Pending> pending_;  // by sequence number
+  std::deque<std::vector<std::uint8_t>> write_queue_;
+  bool writing_ = false;
+  std::uint16_t next_sequence_ = 1;
+  std::optional<std::uint8_t> last_gain_;
 
   mutable std::mutex status_mutex_;  // guards the fields below (read by HTTP workers)
   bool connected_ = false;
@@ -115,6 +175,9 @@ class DeviceReader {
   protocol::Format detected_format_;
   std::optional<protocol::Chip> frame_chip_;  // chip id of the last binary frame
   SensorState sensor_ = SensorState::unknown;
+  std::optional<protocol::BridgeIdentity> identity_;
+  bool commands_unanswered_ = false;
+  std::vector<GainChange> gain_changes_;
 };
 
 protocol::DecoderCounters operator+(const protocol::DecoderCounters& a,

@@ -224,6 +224,8 @@ int run(const Options& options, const std::vector<std::string>& args) {
   std::optional<ResultHook> hook;  // declared before the service, so it outlives it
   if (!options.on_result.empty()) hook.emplace(options.on_result, options.on_result_timeout);
   DaemonService service(store, device, token.has_value());
+  DeviceRoutes device_routes(device, store);
+  service.set_device_routes(&device_routes);
   service.set_acceptance(options.acceptance);
   if (hook) service.set_result_hook(&*hook, options.state_dir);
   magcal::web::ServerOptions server_options;

@@ -413,17 +413,22 @@ std::uint64_t SessionStore::store_result_locked(const std::string& session_id, c
 }
 
 bool SessionStore::store_verification(const std::string& session_id, const json& verification) {
+  return store_document(
+      session_id, "verification.json",
+      {{"verified_at", utc_iso8601(SystemClock::now())}, {"verification", verification}});
+}
+
+bool SessionStore::store_document(const std::string& session_id, const std::string& name,
+                                  const json& content) {
   std::optional<storage::StatePath> directory, file;
   {
     std::lock_guard lock(mutex_);
     const Stored* s = find_locked(session_id);
     if (s == nullptr) return false;
     directory = in_state_dir(*s, "");
-    file = in_state_dir(*s, "verification.json");
+    file = in_state_dir(*s, name);
   }
   // Written outside the lock, like sync()'s files: a slow disk never holds up collection.
-  const json content = {{"verified_at", utc_iso8601(SystemClock::now())},
-                        {"verification", verification}};
   auto error = storage::make_directory(*directory);
   if (!error) error = storage::write_file_atomic(*file, content.dump(2) + "\n");
   if (error) {

@@ -111,6 +111,9 @@ class SessionStore {
   // Writes `session_id`'s latest verification (sessions/<id>/verification.json, replaced
   // atomically). False when the session is gone or the write failed (logged, in /status storage).
   bool store_verification(const std::string& session_id, const nlohmann::json& verification);
+  // Writes `document` as sessions/<id>/<name> (replaced atomically), as store_verification does.
+  bool store_document(const std::string& session_id, const std::string& name,
+                      const nlohmann::json& document);
 
   std::string state();                    // "idle", "collecting" or "stopped"
   nlohmann::json current_session_json();  // null when idle

@@ -28,8 +28,7 @@ SimBridge::SimBridge(boost::asio::io_context& io, const sim::SimOptions& options
     : timer_(io), simulator_(options), count_(options.count) {
   if (!(options.rate_hz >= 0) || !std::isfinite(options.rate_hz))
     throw std::runtime_error("sim: bad rate");
-  period_ = options.rate_hz > 0 ? std::chrono::nanoseconds(std::llround(1e9 / options.rate_hz))
-                                : std::chrono::nanoseconds(0);
+  set_period();
   if (openpty(&master_fd_, &slave_fd_, nullptr, nullptr, nullptr) != 0)
     throw std::runtime_error(std::string("sim: openpty failed: ") + std::strerror(errno));
   for (int fd : {master_fd_, slave_fd_}) {
@@ -62,6 +61,27 @@ void SimBridge::stop() {
   timer_.cancel();
 }
 
+void SimBridge::set_period() {
+  const double rate_hz = simulator_.options().rate_hz;
+  period_ = rate_hz > 0 ? std::chrono::nanoseconds(std::llround(1e9 / rate_hz))
+                        : std::chrono::nanoseconds(0);
+}
+
+void SimBridge::read_commands() {
+  std::uint8_t buffer[256];
+  std::vector<protocol::CommandFrame> frames;
+  for (;;) {
+    const ssize_t n = ::read(master_fd_, buffer, sizeof buffer);
+    if (n <= 0) break;  // EAGAIN: nothing (more) written; EIO: no slave open right now
+    commands_.feed(buffer, static_cast<std::size_t>(n), frames);
+  }
+  for (const protocol::CommandFrame& frame : frames) {
+    const double rate_before = simulator_.options().rate_hz;
+    simulator_.command(frame, pending_);
+    if (simulator_.options().rate_hz != rate_before) set_period();
+  }
+}
+
 void SimBridge::schedule() {
   if (stopped_) return;
   if (period_.count() > 0)
@@ -76,8 +96,11 @@ void SimBridge::schedule() {
 void SimBridge::on_timer() {
   const auto now = std::chrono::steady_clock::now();
   last_write_at_ = now;
+  read_commands();
   auto more = [&] { return !count_ || simulator_.frames_emitted() < *count_; };
-  if (period_.count() > 0) {
+  if (!simulator_.streaming()) {
+    next_frame_at_ = now;  // stopped: no frames, and none owed when it starts again
+  } else if (period_.count() > 0) {
     // Behind by more than a second (suspended, debugger): skip ahead instead of bursting.
     if (now - next_frame_at_ > std::chrono::seconds(1)) next_frame_at_ = now;
     while (next_frame_at_ <= now && more()) {
@@ -88,7 +111,8 @@ void SimBridge::on_timer() {
     while (pending_.size() < kFloodChunk && more()) simulator_.next_frame(pending_);
   }
   write_pending();
-  if (more() || !pending_.empty()) schedule();
+  // Kept ticking while stopped too: a start command must be read.
+  if (more() || !pending_.empty() || !simulator_.streaming()) schedule();
 }
 
 void SimBridge::write_pending() {

@@ -1,6 +1,8 @@
 // `--device sim`: the bridge simulator behind a pseudo-tty, in-process. An Asio timer writes
 // BridgeSimulator frames into the master at the simulated output rate; the daemon opens the
-// slave path through the very same serial code as real hardware.
+// slave path through the very same serial code as real hardware. Commands the daemon writes
+// to the slave are read from the master at each tick and answered by the simulator (acks in
+// the same byte stream, as a real bridge sends them).
 #pragma once
 
 #include <chrono>
@@ -32,6 +34,8 @@ class SimBridge {
   void schedule();
   void on_timer();
   void write_pending();
+  void read_commands();  // from the master: the daemon's commands, answered into pending_
+  void set_period();     // from the simulator's current rate
 
   boost::asio::steady_timer timer_;
   sim::BridgeSimulator simulator_;
@@ -40,6 +44,7 @@ class SimBridge {
   std::chrono::steady_clock::time_point next_frame_at_;
   std::chrono::steady_clock::time_point last_write_at_{};
   std::vector<std::uint8_t> pending_;  // bytes generated but not yet taken by the pty
+  protocol::CommandParser commands_;
   int master_fd_ = -1;
   int slave_fd_ = -1;  // held open so the master never sees "no slave" while the reader reopens
   std::string slave_path_;

@@ -163,6 +163,7 @@ class BinaryDecoder final : public Decoder {
     sample.z = z * scale;
     sample.sequence = static_cast<std::uint32_t>((frame[4] << 8) | frame[5]);
     sample.chip = chip;
+    sample.gain_code = gain_code;
     out.push_back(sample);
     ++counters_.frames_ok;
     return true;

@@ -144,6 +144,51 @@ void AckParser::push(std::uint8_t byte, std::vector<Ack>& out) {
   }
 }
 
+void CommandParser::feed(const std::uint8_t* data, std::size_t size,
+                         std::vector<CommandFrame>& out) {
+  constexpr std::size_t kMinLength = 3, kMaxLength = 3 + MAGCAL_CMD_MAX_ARGS;
+  for (std::size_t i = 0; i < size; ++i) {
+    if (held_size_ == 0 && data[i] != MAGCAL_FRAME_SYNC0) continue;
+    held_[held_size_++] = data[i];
+    while (held_size_ > 0) {
+      const std::uint8_t* h = held_.data();
+      const std::size_t n = held_size_;
+      bool reject = h[0] != MAGCAL_FRAME_SYNC0 || (n >= 2 && h[1] != MAGCAL_COMMAND_SYNC1) ||
+                    (n >= 3 && h[2] != MAGCAL_COMMAND_VERSION) ||
+                    (n >= 4 && (h[3] < kMinLength || h[3] > kMaxLength));
+      if (!reject) {
+        if (n < 4 || n < 4u + h[3] + 2u) break;  // incomplete
+        const std::size_t length = h[3];
+        const auto sent = static_cast<std::uint16_t>((h[4 + length] << 8) | h[5 + length]);
+        CommandFrame frame;
+        frame.sequence = static_cast<std::uint16_t>((h[4] << 8) | h[5]);
+        frame.command = h[6];
+        frame.arg_count = length - kMinLength;
+        std::memcpy(frame.args.data(), h + 7, frame.arg_count);
+        frame.crc_ok = magcal_crc16_ccitt_false(h + 2, 2 + length) == sent;
+        out.push_back(frame);
+        if (frame.crc_ok) {
+          held_size_ = 0;
+          break;
+        }
+      }  // rejected, or a bad-CRC frame handed out: rescan past its first byte
+      std::memmove(held_.data(), held_.data() + 1, held_size_ - 1);
+      --held_size_;
+    }
+  }
+}
+
+std::optional<double> range_gauss(Chip chip, unsigned gain_code) {
+  static constexpr std::array<double, 8> kHmc = {0.88, 1.3, 1.9, 2.5, 4.0, 4.7, 5.6, 8.1};
+  static constexpr std::array<double, 2> kQmc = {2, 8};
+  if (chip == Chip::hmc5883l) {
+    if (gain_code < kHmc.size()) return kHmc[gain_code];
+  } else if (gain_code < kQmc.size()) {
+    return kQmc[gain_code];
+  }
+  return std::nullopt;
+}
+
 std::optional<BridgeIdentity> parse_identity(const Ack& ack) {
   if (!ack.ok() || ack.command != MAGCAL_CMD_IDENTIFY ||
       ack.payload_size != MAGCAL_IDENTIFY_PAYLOAD)

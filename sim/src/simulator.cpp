@@ -49,8 +49,10 @@ struct BridgeSimulator::State {
   Vec3 omega{};         // angular velocity, rad/frame
   std::uint16_t sequence = 0;
   std::uint64_t emitted = 0;
+  const SimOptions initial;  // what a reset command goes back to
+  bool streaming = true;
 
-  explicit State(const SimOptions& o) : options(o), rng(o.seed) {
+  explicit State(const SimOptions& o) : options(o), rng(o.seed), initial(o) {
     invert(o.truth.K);
     axis = normalized({o.cap_axis[0], o.cap_axis[1], o.cap_axis[2]});
     cos_cap = std::cos(o.cap_deg * kPi / 180.0);
@@ -113,12 +115,23 @@ struct BridgeSimulator::State {
     }
   }
 
+  // The truth is in counts at the gain the simulator was made with; at another gain the same
+  // field reads in proportion to that gain's sensitivity.
+  double gain_scale() const {
+    return *protocol::lsb_per_gauss(options.chip, options.gain_code) /
+           *protocol::lsb_per_gauss(initial.chip, initial.gain_code);
+  }
+
   Vec3 reading() {
     Vec3 m{};
+    const double scale = gain_scale();
     for (std::size_t r = 0; r < 3; ++r) {
-      m[r] = k_inverse[r][0] * u[0] + k_inverse[r][1] * u[1] + k_inverse[r][2] * u[2] +
-             options.truth.b[r] + options.noise_counts * gauss(rng);
+      m[r] = (k_inverse[r][0] * u[0] + k_inverse[r][1] * u[1] + k_inverse[r][2] * u[2] +
+              options.truth.b[r]) *
+                 scale +
+             options.noise_counts * gauss(rng);
     }
+    if (options.stuck_axis >= 0) m[static_cast<std::size_t>(options.stuck_axis)] = kStuckCounts;
     return m;
   }
 
@@ -139,6 +152,118 @@ std::uint64_t BridgeSimulator::frames_emitted() const {
 }
 const SimOptions& BridgeSimulator::options() const {
   return state_->options;
+}
+
+bool BridgeSimulator::streaming() const {
+  return state_->streaming;
+}
+
+void BridgeSimulator::command(const protocol::CommandFrame& frame, std::vector<std::uint8_t>& out) {
+  State& s = *state_;
+  SimOptions& o = s.options;
+  const std::uint8_t chip = protocol::chip_id(o.chip);
+  std::uint8_t payload[MAGCAL_ACK_MAX_PAYLOAD] = {};
+  std::size_t payload_size = 0;
+  std::uint8_t status = MAGCAL_ACK_OK;
+  auto args_are = [&](std::size_t n) { return frame.arg_count == n; };
+  // A frame whose CRC failed is not carried out: its code may be anything.
+  switch (frame.crc_ok ? frame.command : 0) {
+    case 0:
+      status = frame.crc_ok ? MAGCAL_NAK_UNKNOWN_COMMAND : MAGCAL_NAK_BAD_CRC;
+      break;
+    case MAGCAL_CMD_IDENTIFY:
+      if (!args_are(0)) {
+        status = MAGCAL_NAK_MALFORMED;
+        break;
+      }
+      payload[0] = 1;  // the command set of firmware 1.0
+      payload[1] = 0;
+      payload[2] = chip;
+      if (o.chip == protocol::Chip::hmc5883l) {
+        payload[3] = 'H';
+        payload[4] = '4';
+        payload[5] = '3';
+      } else {
+        payload[3] = 0xFF;
+      }
+      payload[6] = static_cast<std::uint8_t>(std::clamp(std::lround(o.rate_hz), 0L, 255L));
+      payload[7] = o.gain_code;
+      payload[8] = s.streaming ? MAGCAL_IDENTIFY_FLAG_STREAMING : 0;
+      payload_size = MAGCAL_IDENTIFY_PAYLOAD;
+      break;
+    case MAGCAL_CMD_SET_RATE:
+    case MAGCAL_CMD_SET_RANGE: {
+      if (!args_are(1)) {
+        status = MAGCAL_NAK_MALFORMED;
+        break;
+      }
+      const std::uint8_t value = frame.args[0];
+      const bool rate = frame.command == MAGCAL_CMD_SET_RATE;
+      if (rate ? !magcal_rate_supported(chip, value) : !magcal_gain_supported(chip, value)) {
+        status = MAGCAL_NAK_UNSUPPORTED_VALUE;
+        break;
+      }
+      if (rate) {
+        o.rate_hz = value;
+      } else {
+        o.gain_code = value;
+      }
+      payload[0] = value;
+      payload_size = 1;
+      break;
+    }
+    case MAGCAL_CMD_STREAM:
+      if (!args_are(1)) {
+        status = MAGCAL_NAK_MALFORMED;
+      } else if (frame.args[0] > 1) {
+        status = MAGCAL_NAK_UNSUPPORTED_VALUE;
+      } else {
+        s.streaming = frame.args[0] == 1;
+        payload[0] = frame.args[0];
+        payload_size = 1;
+      }
+      break;
+    case MAGCAL_CMD_SELF_TEST: {
+      if (!args_are(0)) {
+        status = MAGCAL_NAK_MALFORMED;
+        break;
+      }
+      if (o.chip != protocol::Chip::hmc5883l) {
+        status = MAGCAL_NAK_NOT_SUPPORTED;  // the QMC5883L has no bias straps
+        break;
+      }
+      // The HMC5883L's bias field (datasheet, "Self Test Operation"): 1.16 Ga on X and Y,
+      // 1.08 Ga on Z, read at gain 5; the chip subtracts the ambient field.
+      const double lsb = *protocol::lsb_per_gauss(o.chip, MAGCAL_HMC5883L_SELF_TEST_GAIN);
+      constexpr double kBiasGauss[3] = {1.16, 1.16, 1.08};
+      payload[0] = MAGCAL_HMC5883L_SELF_TEST_GAIN;
+      for (std::size_t bias = 0; bias < 2; ++bias) {
+        for (std::size_t axis = 0; axis < 3; ++axis) {
+          const double sign = bias == 0 ? 1.0 : -1.0;
+          double counts = std::round(sign * kBiasGauss[axis] * lsb + 2 * s.gauss(s.rng));
+          if (static_cast<int>(axis) == o.stuck_axis) counts = kStuckCounts;
+          magcal_put_i16_be(payload + 1 + 6 * bias + 2 * axis, static_cast<std::int16_t>(counts));
+        }
+      }
+      payload_size = MAGCAL_SELF_TEST_PAYLOAD;
+      break;
+    }
+    case MAGCAL_CMD_RESET:
+      if (!args_are(0)) {
+        status = MAGCAL_NAK_MALFORMED;
+        break;
+      }
+      o.rate_hz = s.initial.rate_hz;
+      o.gain_code = s.initial.gain_code;
+      s.streaming = true;
+      break;
+    default:
+      status = MAGCAL_NAK_UNKNOWN_COMMAND;
+  }
+  std::uint8_t ack[MAGCAL_ACK_MAX_SIZE];
+  const std::size_t n =
+      magcal_ack_encode(ack, frame.sequence, frame.command, status, payload, payload_size);
+  out.insert(out.end(), ack, ack + n);
 }
 
 EmittedFrame BridgeSimulator::next_frame(std::vector<std::uint8_t>& out) {

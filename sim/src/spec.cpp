@@ -168,6 +168,7 @@ void validate(const SimOptions& o) {
          " is not a gain setting of the " + protocol::to_string(o.chip) +
          " (hmc5883l: 0..7, qmc5883l: 0..1)");
   }
+  if (o.stuck_axis < -1 || o.stuck_axis > 2) fail("stuck: axis must be x, y or z");
   if (!std::isfinite(o.turn_deg_per_frame) || o.turn_deg_per_frame <= 0 ||
       o.turn_deg_per_frame > 90) {
     fail("turn: must be in (0, 90] degrees per frame");
@@ -219,12 +220,16 @@ SimOptions parse_sim_spec(const std::string& spec_text) {
         o.gain_code = static_cast<std::uint8_t>(code);
       } else if (key == "turn") {
         o.turn_deg_per_frame = parse_double(key, value);
+      } else if (key == "stuck") {
+        if (value != "x" && value != "y" && value != "z")
+          fail("bad value '" + std::string(value) + "' for stuck (x, y or z)");
+        o.stuck_axis = value[0] - 'x';
       } else if (key == "truth") {
         o.truth = load_truth_file(std::string(value));
       } else if (!set_fault(o.faults, key, value)) {
         fail("unknown key '" + std::string(key) +
              "' (known: rate, count, seed, noise, format, chip, gain, cap, cap-axis, turn, "
-             "corrupt, garbage, drop, overflow, truth)");
+             "stuck, corrupt, garbage, drop, overflow, truth)");
       }
     } catch (const std::invalid_argument& e) {
       throw std::invalid_argument(std::string(what) + ": " + e.what());

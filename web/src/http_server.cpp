@@ -189,6 +189,9 @@ enum class RouteId {
   events,
   page,
   asset,
+  device,
+  device_config,
+  selftest,
 };
 
 struct Route {
@@ -204,7 +207,7 @@ bool valid_session_id(std::string_view id) {
 }
 
 Route resolve(const std::string& path) {
-  static const std::array<std::pair<std::string_view, RouteId>, 13> exact = {{
+  static const std::array<std::pair<std::string_view, RouteId>, 16> exact = {{
       {"/start", RouteId::start},
       {"/stop", RouteId::stop},
       {"/fit", RouteId::fit},
@@ -218,6 +221,9 @@ Route resolve(const std::string& path) {
       {"/events", RouteId::events},
       {"/", RouteId::page},
       {"/index.html", RouteId::page},
+      {"/device", RouteId::device},
+      {"/device/config", RouteId::device_config},
+      {"/selftest", RouteId::selftest},
   }};
   for (const auto& [name, id] : exact) {
     if (path == name) return {id, {}};
@@ -244,7 +250,8 @@ Route resolve(const std::string& path) {
 }
 
 bool is_post_route(RouteId id) {
-  return id == RouteId::start || id == RouteId::stop || id == RouteId::fit || id == RouteId::verify;
+  return id == RouteId::start || id == RouteId::stop || id == RouteId::fit ||
+         id == RouteId::verify || id == RouteId::device_config || id == RouteId::selftest;
 }
 
 const detail::StaticAsset* find_asset(std::string_view name) {
@@ -609,6 +616,15 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
       return;
     case RouteId::verify:
       apply(service.verify(body), res);
+      return;
+    case RouteId::device:
+      apply(service.device(), res);
+      return;
+    case RouteId::device_config:
+      apply(service.device_config(body), res);
+      return;
+    case RouteId::selftest:
+      apply(service.selftest(), res);
       return;
     case RouteId::result:
       apply(service.result_with({}, format, export_params), res);

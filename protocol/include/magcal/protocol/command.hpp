@@ -84,6 +84,30 @@ class AckParser {
   std::size_t held_size_ = 0;
 };
 
+// One command frame as the bridge sees it (the simulator's side of the line).
+struct CommandFrame {
+  std::uint16_t sequence = 0;
+  std::uint8_t command = 0;
+  std::array<std::uint8_t, MAGCAL_CMD_MAX_ARGS> args{};
+  std::size_t arg_count = 0;
+  bool crc_ok = true;  // false: NAK it BAD_CRC with the sequence and code as received
+};
+
+// Finds command frames in what the host sends, with the same resync policy as AckParser; a
+// frame whose CRC fails is handed out once with crc_ok false, then rescanned past its first byte.
+class CommandParser {
+ public:
+  void feed(const std::uint8_t* data, std::size_t size, std::vector<CommandFrame>& out);
+
+ private:
+  std::array<std::uint8_t, MAGCAL_COMMAND_MAX_SIZE> held_{};
+  std::size_t held_size_ = 0;
+};
+
+// Full scale of a gain code in gauss (datasheets: HMC5883L CRB "Sensor Field Range"
+// 0.88 .. 8.1 Ga; QMC5883L RNG 2 G, 8 G); nullopt for a code the chip does not have.
+std::optional<double> range_gauss(Chip chip, unsigned gain_code);
+
 // identify's answer.
 struct BridgeIdentity {
   unsigned firmware_major = 0, firmware_minor = 0;

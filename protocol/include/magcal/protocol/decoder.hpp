@@ -39,6 +39,7 @@ struct Sample {
   double x = 0, y = 0, z = 0;
   std::optional<std::uint32_t> sequence;  // frame sequence number (binary only)
   std::optional<Chip> chip;               // the frame's chip id (binary only)
+  std::optional<std::uint8_t> gain_code;  // the frame's gain code (binary only)
 };
 
 // What the decoder has seen and thrown away. Counters only grow.

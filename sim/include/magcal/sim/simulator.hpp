@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "magcal/protocol/command.hpp"
 #include "magcal/protocol/decoder.hpp"
 
 namespace magcal::sim {
@@ -42,7 +43,12 @@ struct SimOptions {
   std::uint8_t gain_code = 1;     // HMC5883L CRB GN (1 = 1090 LSB/G, the chip's default) or
                                   // QMC5883L RNG (0 = +-2 G); sent in every binary frame
   double turn_deg_per_frame = 3;  // RMS angular speed of the hand turning the device
+  // A failing sensor: this axis (0 = x, 1 = y, 2 = z; -1 none) is stuck at kStuckCounts in
+  // every reading and in the self-test, which therefore fails.
+  int stuck_axis = -1;
 };
+
+inline constexpr int kStuckCounts = 17;
 
 // Parses "corrupt=P,garbage=P,drop=P,overflow=P" (any subset; magcal-sim --faults).
 // Throws std::invalid_argument on a bad key or a probability outside [0, 1].
@@ -59,8 +65,8 @@ void validate(const SimOptions& options);
 
 // Parses the daemon's `--device sim:key=value,...` spec (the keys are magcal-sim's long options:
 // rate, count, seed, noise, format, chip, cap, corrupt, garbage, drop, overflow, truth).
-// Also: cap-axis=X:Y:Z, gain=CODE, turn=DEG. "truth=PATH" loads a JSON file (load_truth_file).
-// An empty spec (or "sim") gives the defaults; a leading "sim:" is skipped.
+// Also: cap-axis=X:Y:Z, gain=CODE, turn=DEG, stuck=x|y|z. "truth=PATH" loads a JSON file
+// (load_truth_file). An empty spec (or "sim") gives the defaults; a leading "sim:" is skipped.
 // Example: "rate=160,noise=2,cap=60,cap-axis=0:0:1,corrupt=0.05,garbage=0.01,format=binary".
 // Throws std::invalid_argument with a clear message on a bad key or value.
 SimOptions parse_sim_spec(const std::string& spec);
@@ -79,6 +85,13 @@ class BridgeSimulator {
   EmittedFrame next_frame(std::vector<std::uint8_t>& out);
   std::uint64_t frames_emitted() const;
   const SimOptions& options() const;
+
+  // Answers one command as the bridge firmware does (protocol/FORMAT.md), appending its ack or
+  // NAK to `out`: set rate and set range change options().rate_hz and gain_code (a reading's
+  // counts follow the gain: the field is the same, its sensitivity changes), stream pauses
+  // next_frame's callers (streaming()), reset restores the options it was made with.
+  void command(const protocol::CommandFrame& frame, std::vector<std::uint8_t>& out);
+  bool streaming() const;
 
  private:
   struct State;

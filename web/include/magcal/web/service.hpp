@@ -53,6 +53,14 @@ class Service {
     (void)params;
     return id.empty() ? result(format) : session_result(id, format);
   }
+  // The bridge's commands (web/API.md "Device"). These wait for the bridge's answer (bounded by
+  // the service's command timeout). By default: 501, a service without a bridge.
+  virtual Reply device() { return error_reply(501, "NOT_SUPPORTED", "no bridge commands here"); }
+  virtual Reply device_config(const nlohmann::json& body) {
+    (void)body;
+    return device();
+  }
+  virtual Reply selftest() { return device(); }
 };
 
 struct ServerOptions {

@@ -1,0 +1,251 @@
+// The bridge's commands end to end: the real magcald, its real HTTP server, and either the
+// built-in simulator behind a pty (--device sim, which answers commands as the firmware does)
+// or the test itself playing a bridge on a pty (one that answers only what the test lets it).
+#include <gtest/gtest.h>
+#include <poll.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "daemon_harness.hpp"
+#include "magcal/protocol/command.hpp"
+#include "magcal/protocol/frame.h"
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using magcal::testing::DaemonConfig;
+using magcal::testing::DaemonProcess;
+using magcal::testing::PtyPair;
+using magcal::testing::wait_until;
+using nlohmann::json;
+
+namespace {
+
+std::unique_ptr<DaemonProcess> start_daemon(std::vector<std::string> args) {
+  DaemonConfig config;
+  config.args = std::move(args);
+  auto daemon = std::make_unique<DaemonProcess>(config);
+  daemon->start();
+  if (!daemon->wait_healthy(30s)) throw std::runtime_error("magcald did not come up");
+  return daemon;
+}
+
+// The simulator's identify answer shows in /status once the connect-time identify came back.
+bool bridge_known(const DaemonProcess& daemon) {
+  const json status = daemon.status();
+  return status.is_object() && status["device"]["bridge"].is_object();
+}
+
+TEST(DeviceApi, TheSimulatorIdentifiesAndChangesRateBetweenSessions) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  ASSERT_TRUE(wait_until([&] { return bridge_known(*daemon); }, 20s));
+  EXPECT_EQ(daemon->status()["device"]["bridge"]["chip"], "hmc5883l");
+
+  auto reply = daemon->get("/device");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  json device = reply.json();
+  EXPECT_EQ(device["firmware"], "1.0");
+  EXPECT_EQ(device["chip"], "hmc5883l");
+  EXPECT_EQ(device["chip_id"], "483433");  // "H43"
+  EXPECT_EQ(device["rate_hz"], 75);
+  EXPECT_EQ(device["range"], 1);
+  EXPECT_EQ(device["range_ga"], 1.3);
+  EXPECT_EQ(device["lsb_per_gauss"], 1090);
+  std::printf("e2e identify round trip through magcald and the sim's pty: %.2f ms\n",
+              device["round_trip_ms"].get<double>());
+
+  reply = daemon->post("/device/config", R"({"rate_hz": 160})");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  EXPECT_EQ(reply.json()["rate_hz"], 160);
+  // The new rate shows in the session's measured rate.
+  ASSERT_EQ(daemon->post("/start", "{}").status, 201);
+  ASSERT_TRUE(wait_until(
+      [&] {
+        const json s = daemon->status()["session"];
+        return s.is_object() && s["samples"].get<std::uint64_t>() > 500;
+      },
+      30s));
+  const double rate = daemon->status()["session"]["rate_hz"].get<double>();
+  EXPECT_NEAR(rate, 160, 25) << "session rate after set rate 160";
+
+  // While collecting: 409; values the chip lacks: 400; malformed: 400.
+  reply = daemon->post("/device/config", R"({"rate_hz": 75})");
+  EXPECT_EQ(reply.status, 409) << reply.body;
+  EXPECT_EQ(reply.json()["error"]["code"], "COLLECTING");
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  reply = daemon->post("/device/config", R"({"rate_hz": 123})");
+  EXPECT_EQ(reply.status, 400) << reply.body;
+  EXPECT_EQ(reply.json()["error"]["code"], "UNSUPPORTED_VALUE");
+  reply = daemon->post("/device/config", R"({"range": 9})");
+  EXPECT_EQ(reply.status, 400) << reply.body;
+  reply = daemon->post("/device/config", R"({"rate": 75})");
+  EXPECT_EQ(reply.status, 400) << reply.body;
+  reply = daemon->post("/device/config", R"({"rate_hz": "fast"})");
+  EXPECT_EQ(reply.status, 400) << reply.body;
+  reply = daemon->post("/device/config", R"({"range": 5})");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  EXPECT_EQ(reply.json()["range"], 5);
+  EXPECT_EQ(reply.json()["range_ga"], 4.7);
+}
+
+TEST(DeviceApi, SelfTestPassesOnTheHealthySimulatorAndIsKeptWithTheSession) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  ASSERT_EQ(daemon->post("/start", "{}").status, 201);
+  const auto reply = daemon->post("/selftest");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  const json result = reply.json();
+  std::printf("e2e self-test (sim, healthy): %s\n", result.dump().c_str());
+  EXPECT_TRUE(result["pass"].get<bool>());
+  EXPECT_TRUE(result["reasons"].empty());
+  EXPECT_EQ(result["limits"]["low"], 243);
+  EXPECT_EQ(result["limits"]["high"], 575);
+  EXPECT_NEAR(result["positive_bias"]["x"].get<double>(), 452, 10);
+  EXPECT_NEAR(result["negative_bias"]["z"].get<double>(), -421, 10);
+  const std::string session = result["session_id"].get<std::string>();
+  // Kept with the session, on disk and in /device.
+  const fs::path file = daemon->state_dir() / "sessions" / session / "selftest.json";
+  ASSERT_TRUE(wait_until([&] { return fs::exists(file); }, 10s)) << file;
+  std::ifstream in(file);
+  const json stored = json::parse(in);
+  ASSERT_EQ(stored["self_tests"].size(), 1u);
+  EXPECT_EQ(stored["self_tests"][0]["pass"], true);
+  const auto device = daemon->get("/device");
+  ASSERT_EQ(device.status, 200);
+  EXPECT_EQ(device.json()["self_tests"].size(), 1u);
+}
+
+TEST(DeviceApi, SelfTestFailsWithTheReasonOnAStuckAxis) {
+  auto daemon = start_daemon({"--device", "sim:rate=75,stuck=y"});
+  const auto reply = daemon->post("/selftest");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  const json result = reply.json();
+  std::printf("e2e self-test (sim, y stuck): %s\n", result.dump().c_str());
+  EXPECT_FALSE(result["pass"].get<bool>());
+  ASSERT_EQ(result["reasons"].size(), 2u);
+  EXPECT_EQ(result["reasons"][0], "y positive bias 17 counts outside 243..575");
+}
+
+TEST(DeviceApi, Qmc5883lSelfTestIsNotSupported) {
+  auto daemon = start_daemon({"--device", "sim:rate=50,chip=qmc5883l,gain=0"});
+  const auto reply = daemon->post("/selftest");
+  EXPECT_EQ(reply.status, 501) << reply.body;
+  EXPECT_EQ(reply.json()["error"]["code"], "NOT_SUPPORTED");
+}
+
+// A bridge played by the test on a pty: it answers identify (and only that), so the self-test
+// times out into a 504; a text device has no commands at all (501).
+class PlayedBridge {
+ public:
+  // Reads what magcald wrote to the slave; answers identify, keeps the rest unanswered.
+  void serve(PtyPair& pty, std::uint8_t gain_code, int wait_ms = 0) {
+    struct pollfd ready {};
+    ready.fd = pty.master_fd();
+    ready.events = POLLIN;
+    while (::poll(&ready, 1, wait_ms) == 1 && (ready.revents & POLLIN) != 0) {
+      std::uint8_t buffer[256];
+      const ssize_t n = ::read(pty.master_fd(), buffer, sizeof buffer);
+      if (n <= 0) return;
+      std::vector<magcal::protocol::CommandFrame> frames;
+      parser_.feed(buffer, static_cast<std::size_t>(n), frames);
+      for (const auto& frame : frames) {
+        ++commands_seen_;
+        if (frame.command != MAGCAL_CMD_IDENTIFY) continue;
+        const std::uint8_t payload[MAGCAL_IDENTIFY_PAYLOAD] = {
+            1, 0, MAGCAL_CHIP_HMC5883L, 'H', '4', '3', 75, gain_code, 1};
+        std::vector<std::uint8_t> ack(MAGCAL_ACK_MAX_SIZE);
+        ack.resize(magcal_ack_encode(ack.data(), frame.sequence, frame.command, MAGCAL_ACK_OK,
+                                     payload, sizeof payload));
+        pty.write(ack);
+      }
+    }
+  }
+  // One HMC5883L frame with x, y, z counts at `gain_code`.
+  void frame(PtyPair& pty, std::uint8_t gain_code, std::int16_t x, std::int16_t y, std::int16_t z) {
+    std::uint8_t registers[6];
+    magcal_pack_registers(registers, MAGCAL_CHIP_HMC5883L, x, y, z);
+    std::vector<std::uint8_t> bytes(MAGCAL_FRAME_SIZE);
+    magcal_frame_encode(bytes.data(), sequence_++, MAGCAL_CHIP_HMC5883L, gain_code, registers);
+    pty.write(bytes);
+  }
+  unsigned commands_seen() const { return commands_seen_; }
+
+ private:
+  magcal::protocol::CommandParser parser_;
+  unsigned commands_seen_ = 0;
+  std::uint16_t sequence_ = 0;
+};
+
+TEST(DeviceApi, ABridgeThatDoesNotAnswerTheSelfTestGives504AndAGainChangeIsRecorded) {
+  PtyPair pty;
+  auto daemon = start_daemon({"--device", pty.slave_path(), "--format", "binary"});
+  PlayedBridge bridge;
+  ASSERT_TRUE(wait_until(
+      [&] {
+        bridge.serve(pty, 1);
+        return bridge_known(*daemon);
+      },
+      20s));
+  ASSERT_EQ(daemon->post("/start", "{}").status, 201);
+  // 10 readings at gain 1 (1090 LSB/G), then 10 of the same field at gain 5 (390 LSB/G).
+  for (int i = 0; i < 10; ++i) bridge.frame(pty, 1, 1090, 0, -545);
+  for (int i = 0; i < 10; ++i) bridge.frame(pty, 5, 390, 0, -195);
+  ASSERT_TRUE(wait_until(
+      [&] {
+        const json s = daemon->status()["session"];
+        return s.is_object() && s["samples"].get<std::uint64_t>() == 20;
+      },
+      20s));
+  // Every sample in uT by its own frame's gain: 100 uT on x, -50 on z, the same field.
+  const auto samples = daemon->get("/samples");
+  std::istringstream lines(samples.body);
+  std::string line;
+  std::getline(lines, line);
+  EXPECT_EQ(line, "x_uT,y_uT,z_uT");
+  int rows = 0;
+  while (std::getline(lines, line)) {
+    double x = 0, y = 0, z = 0;
+    ASSERT_EQ(std::sscanf(line.c_str(), "%lf,%lf,%lf", &x, &y, &z), 3) << line;
+    EXPECT_NEAR(x, 100, 1e-6) << line;
+    EXPECT_NEAR(z, -50, 1e-6) << line;
+    ++rows;
+  }
+  EXPECT_EQ(rows, 20);
+
+  // The self-test goes unanswered: 504 after the command timeout, and the server stays usable.
+  const auto started = std::chrono::steady_clock::now();
+  const auto reply = daemon->post("/selftest");
+  const double waited_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  EXPECT_EQ(reply.status, 504) << reply.body;
+  EXPECT_EQ(reply.json()["error"]["code"], "BRIDGE_TIMEOUT");
+  EXPECT_GE(waited_s, 1.9);
+  // /device identifies again, answered by the bridge from its own thread, and lists the gain
+  // change.
+  std::atomic<bool> serving{true};
+  std::thread answering([&] {
+    while (serving) bridge.serve(pty, 5, 10);
+  });
+  const auto r = daemon->get("/device");
+  serving = false;
+  answering.join();
+  ASSERT_EQ(r.status, 200) << r.body;
+  const json device = r.json();
+  ASSERT_EQ(device["gain_changes"].size(), 1u) << device.dump();
+  EXPECT_EQ(device["gain_changes"][0]["from"], 1);
+  EXPECT_EQ(device["gain_changes"][0]["to"], 5);
+  EXPECT_EQ(device["gain_changes"][0]["session_samples"], 10);
+}
+
+TEST(DeviceApi, ATextDeviceHasNoCommands) {
+  PtyPair pty;
+  auto daemon = start_daemon({"--device", pty.slave_path(), "--format", "ascii"});
+  const auto reply = daemon->post("/selftest");
+  EXPECT_EQ(reply.status, 501) << reply.body;
+  EXPECT_EQ(daemon->get("/device").status, 501);
+}
+
+}  // namespace
