@@ -58,6 +58,7 @@ void print_usage(std::FILE* out) {
       "all)\n"
       "  --cap-axis X,Y,Z                  axis of the cap (default 0,0,1)\n"
       "  --turn DEG                        RMS turning speed, degrees per frame (default 3)\n"
+      "  --stuck x|y|z                     a failing sensor: that axis reads 17 counts\n"
       "  --faults corrupt=P,garbage=P,drop=P,overflow=P   fault probabilities per frame\n"
       "  --output PATH                     write to a file or tty (a tty is set raw)\n"
       "  --pty                             create a pseudo-tty, print its path as the first line\n"
@@ -187,6 +188,7 @@ int main(int argc, char** argv) {
     kCap,
     kCapAxis,
     kTurn,
+    kStuck,
     kFaults,
     kOutput,
     kPty,
@@ -206,6 +208,7 @@ int main(int argc, char** argv) {
                                         {"cap", required_argument, nullptr, kCap},
                                         {"cap-axis", required_argument, nullptr, kCapAxis},
                                         {"turn", required_argument, nullptr, kTurn},
+                                        {"stuck", required_argument, nullptr, kStuck},
                                         {"faults", required_argument, nullptr, kFaults},
                                         {"output", required_argument, nullptr, kOutput},
                                         {"pty", no_argument, nullptr, kPty},
@@ -270,6 +273,11 @@ int main(int argc, char** argv) {
       }
       case kTurn:
         options.turn_deg_per_frame = parse_number(name, optarg);
+        break;
+      case kStuck:
+        if (std::string(optarg) != "x" && std::string(optarg) != "y" && std::string(optarg) != "z")
+          usage_error(std::string("bad value '") + optarg + "' for --stuck (x, y or z)");
+        options.stuck_axis = optarg[0] - 'x';
         break;
       case kFaults:
         try {

@@ -19,8 +19,11 @@ namespace {
 // First reopen delay after a disconnect; doubles up to reconnect_max.
 constexpr std::chrono::milliseconds kFirstBackoff{100};
 // identify at connect: a bridge answers in a few ms (~3 ms on the simulated AVR at 115200
-// baud); one that stays silent this long has no commands.
+// baud), but an Arduino resets when its port is opened and sits in its bootloader for 1-2 s,
+// deaf. So identify is asked again after each silent second, and a bridge that stayed silent
+// kIdentifyAttempts times is taken as one without commands.
 constexpr std::chrono::milliseconds kIdentifyTimeout{1000};
+constexpr int kIdentifyAttempts = 5;
 // At most this many commands wait at once; more are refused (a client flooding the API must
 // not grow the table without bound).
 constexpr std::size_t kMaxPending = 16;
@@ -391,19 +394,17 @@ void DeviceReader::fail_pending() {
   }
 }
 
-void DeviceReader::identify_on_connect() {
+void DeviceReader::identify_on_connect(int attempt) {
   // Text formats have no commands; `automatic` may still be a binary bridge.
   if (config_.format != protocol::Format::binary && config_.format != protocol::Format::automatic)
     return;
-  start_command(protocol::Command::identify, {}, kIdentifyTimeout, [this](CommandResult result) {
-    std::lock_guard lock(status_mutex_);
-    if (result.outcome == CommandResult::Outcome::answered && result.ack) {
-      identity_ = protocol::parse_identity(*result.ack);
-      commands_unanswered_ = false;
-    } else if (result.outcome == CommandResult::Outcome::timeout) {
-      commands_unanswered_ = true;
-    }
-  });
+  start_command(protocol::Command::identify, {}, kIdentifyTimeout,
+                [this, attempt](CommandResult result) {
+                  if (result.outcome != CommandResult::Outcome::timeout) return;  // on_acks kept it
+                  if (attempt + 1 < kIdentifyAttempts) return identify_on_connect(attempt + 1);
+                  std::lock_guard lock(status_mutex_);
+                  commands_unanswered_ = !identity_.has_value();
+                });
 }
 
 void DeviceReader::track_gain(const std::vector<protocol::Sample>& samples) {

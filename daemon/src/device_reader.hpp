@@ -132,7 +132,7 @@ class DeviceReader {
   void write_next();
   void on_acks(const std::vector<protocol::Ack>& acks);
   void fail_pending();  // disconnect: every pending command ends `disconnected`
-  void identify_on_connect();
+  void identify_on_connect(int attempt = 0);
   void track_gain(const std::vector<protocol::Sample>& samples);
 
   // One command waiting for its ack (I/O thread only).

@@ -296,6 +296,51 @@ TEST(Commands, SoftResetRestoresTheDefaults) {
   }
 }
 
+// The whole chain: magcald's HTTP API -> its serial write -> the pty -> the firmware in simavr ->
+// the chip model -> the ack back through the same stream.
+TEST(Commands, SelfTestThroughMagcaldPassesHealthyAndFailsBrokenWithTheReason) {
+  for (bool broken : {false, true}) {
+    Streaming s(false);
+    if (broken) s.hmc().break_axis(1, 3);
+    // magcald identified the bridge at connect.
+    ASSERT_TRUE(s.bench.while_simulating([&] {
+      return wait_until([&] { return s.bench.daemon().status()["device"]["bridge"].is_object(); },
+                        20s);
+    }));
+    EXPECT_EQ(s.bench.daemon().status()["device"]["bridge"]["chip"], "hmc5883l");
+    const auto device = s.bench.while_simulating([&] { return s.bench.daemon().get("/device"); });
+    ASSERT_EQ(device.status, 200) << device.body;
+    EXPECT_EQ(device.json()["firmware"], "1.0");
+    EXPECT_EQ(device.json()["rate_hz"], 75);
+    const auto reply = s.bench.while_simulating([&] { return s.bench.daemon().post("/selftest"); });
+    ASSERT_EQ(reply.status, 200) << reply.body;
+    const auto result = reply.json();
+    std::printf(
+        "HIL via magcald, %s HMC5883L: POST /selftest %s (identify %.2f ms, self-test "
+        "%.2f ms wall through the pty and simavr)\n",
+        broken ? "broken" : "healthy", result.dump().c_str(),
+        device.json()["round_trip_ms"].get<double>(), result["round_trip_ms"].get<double>());
+    EXPECT_EQ(result["pass"].get<bool>(), !broken);
+    if (broken) {
+      ASSERT_FALSE(result["reasons"].empty());
+      EXPECT_EQ(result["reasons"][0], "y positive bias 3 counts outside 243..575");
+    } else {
+      EXPECT_EQ(result["positive_bias"]["x"], 452);
+    }
+    s.expect_clean_stream();
+  }
+}
+
+TEST(Commands, Qmc5883lSelfTestThroughMagcaldIs501) {
+  Streaming s(true);
+  const auto reply = s.bench.while_simulating([&] {
+    wait_until([&] { return s.bench.daemon().status()["device"]["bridge"].is_object(); }, 20s);
+    return s.bench.daemon().post("/selftest");
+  });
+  EXPECT_EQ(reply.status, 501) << reply.body;
+  EXPECT_EQ(reply.json()["error"]["code"], "NOT_SUPPORTED");
+}
+
 TEST(Commands, NoSensorAnswersIdentifyAndNaksTheRest) {
   Bench bench(default_firmware());
   bench.run_until_us(300'000);

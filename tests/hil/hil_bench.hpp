@@ -12,6 +12,7 @@
 #include <cmath>
 #include <cstdio>
 #include <functional>
+#include <future>
 #include <memory>
 #include <optional>
 #include <sstream>
@@ -124,6 +125,19 @@ class Bench {
     return std::nullopt;
   }
   std::uint64_t round_trip_us() const { return round_trip_us_; }
+
+  // Runs the AVR (in this thread) while `request` runs in another, until it returns: an HTTP
+  // call to magcald that waits for the bridge's answer.
+  template <typename Request>
+  auto while_simulating(Request request, std::uint64_t at_most_us = 20'000'000) {
+    auto pending = std::async(std::launch::async, std::move(request));
+    const std::uint64_t end = rig_.now_us() + at_most_us;
+    while (pending.wait_for(std::chrono::seconds(0)) != std::future_status::ready &&
+           rig_.now_us() < end) {
+      run_until_us(rig_.now_us() + 1000);
+    }
+    return pending.get();
+  }
   const std::vector<protocol::Ack>& acks() const { return acks_; }
 
   // Data frames (readings) the AVR sent in [from_us, to_us) of simulated time, to the step.
@@ -210,7 +224,8 @@ class Bench {
   std::vector<std::uint64_t> ack_seen_at_us_;  // per ack, when its last byte had left
   std::uint64_t host_bytes_at_us_ = 0;         // when host bytes last entered the UART
   std::uint64_t round_trip_us_ = 0;
-  std::uint16_t next_sequence_ = 1;
+  // Far from magcald's own (it identifies at every connect, from 1), so acks never mix up.
+  std::uint16_t next_sequence_ = 0x4000;
   std::unique_ptr<protocol::Decoder> frame_decoder_ = counting_decoder();
   std::uint64_t frames_sent_ = 0;
   std::vector<std::pair<std::uint64_t, std::uint64_t>> frame_timeline_;  // (t_us, frames so far)

@@ -2,7 +2,7 @@
 # binaries (files, a pty read back through a tty, signals).
 # Also runs under qemu-user in CI's arm64 stage (scripts/arm64-stage.sh selects label arm64).
 set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
-add_executable(sim_tests sim_test.cpp)
+add_executable(sim_tests sim_test.cpp sim_command_test.cpp)
 target_link_libraries(sim_tests PRIVATE magcal_sim magcal_protocol GTest::gtest_main magcal_warnings)
 gtest_discover_tests(sim_tests TEST_PREFIX "sim.")
 
