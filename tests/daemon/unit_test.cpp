@@ -46,7 +46,7 @@ std::vector<magcal::protocol::Sample> ring(int count, double radius = 200) {
     const double phi = i * 2.399963;  // golden angle, rad
     const double r = std::sqrt(1 - z * z);
     samples.push_back({radius * r * std::cos(phi) - 60, radius * r * std::sin(phi) - 200,
-                       radius * z - 40, std::nullopt, std::nullopt});
+                       radius * z - 40, std::nullopt, std::nullopt, std::nullopt});
   }
   return samples;
 }
