@@ -18,6 +18,7 @@
 #include <termios.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <csignal>
 #include <cstdio>
@@ -29,6 +30,7 @@
 #include <string>
 #include <vector>
 
+#include "magcal/protocol/command.hpp"
 #include "magcal/protocol/decoder.hpp"
 #include "magcal/sim/simulator.hpp"
 
@@ -370,12 +372,44 @@ int main(int argc, char** argv) {
   clock_gettime(CLOCK_MONOTONIC, &start);
   std::uint64_t frame_index = 0;
   std::string pending_samples;
+  // With --pty the host may send commands (protocol/FORMAT.md): read from the master before
+  // each frame, answered in the same stream. A rate change restarts the pacing at the new rate;
+  // while streaming is stopped only the answers go out.
+  protocol::CommandParser commands;
+  std::uint64_t paced_from = 0;  // frame_index where the current rate's pacing began
+  double paced_rate_hz = options.rate_hz;
   while (!g_stop && (!options.count || frame_index < *options.count)) {
     if (paced) {
-      const timespec due = add_seconds(start, static_cast<double>(frame_index) / options.rate_hz);
+      const timespec due =
+          add_seconds(start, static_cast<double>(frame_index - paced_from) / paced_rate_hz);
       while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &due, nullptr) == EINTR && !g_stop) {
       }
       if (g_stop) break;
+    }
+    if (use_pty) {
+      std::uint8_t in[256];
+      std::vector<protocol::CommandFrame> frames;
+      ssize_t n = 0;
+      while ((n = ::read(fd, in, sizeof in)) > 0)
+        commands.feed(in, static_cast<std::size_t>(n), frames);
+      for (const protocol::CommandFrame& command : frames) simulator->command(command, bytes);
+      if (paced && simulator->options().rate_hz != paced_rate_hz &&
+          simulator->options().rate_hz > 0) {
+        paced_rate_hz = simulator->options().rate_hz;
+        paced_from = frame_index;
+        clock_gettime(CLOCK_MONOTONIC, &start);
+      }
+      if (!simulator->streaming()) {
+        if (!bytes.empty() && write_all(fd, bytes.data(), bytes.size()) != WriteResult::ok) break;
+        bytes.clear();
+        // Stopped: no frame is owed; wait for the next command (at most a frame period, so a
+        // signal is seen soon).
+        pollfd readable{fd, POLLIN, 0};
+        ::poll(&readable, 1, paced ? std::max(1, static_cast<int>(1000 / paced_rate_hz)) : 2);
+        paced_from = frame_index;
+        clock_gettime(CLOCK_MONOTONIC, &start);
+        continue;
+      }
     }
     const sim::EmittedFrame frame = simulator->next_frame(bytes);
     ++frame_index;

@@ -13,10 +13,12 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
 
+#include "magcal/protocol/command.hpp"
 #include "magcal/protocol/decoder.hpp"
 #include "process.hpp"
 
@@ -298,6 +300,64 @@ TEST_F(SimProcess, ReaderGoneDoesNotMakeTheSimSpin) {
     EXPECT_GT(::read(fd, chunk.data(), chunk.size()), 0);
     ::close(fd);
   }
+  ::kill(sim.pid, SIGINT);
+  EXPECT_EQ(wait_for(sim, std::chrono::seconds(10)), 0);
+  ::close(sim.stdout_pipe);
+}
+
+// magcal-sim --pty answers the bridge's commands on the same line (protocol/FORMAT.md), as the
+// firmware does: read back through a real tty with the host's AckParser.
+TEST_F(SimProcess, PtyAnswersCommandsAndAStuckAxisFailsTheSelfTest) {
+  SpawnOptions io;
+  io.stdout_to_pipe = true;
+  const Child sim = spawn({kSim, "--pty", "--rate", "100", "--stuck", "z"}, io);
+  const std::string slave = read_first_line(sim.stdout_pipe);
+  ASSERT_EQ(slave.rfind("/dev/pts/", 0), 0u) << slave;
+  const int fd = ::open(slave.c_str(), O_RDWR | O_NOCTTY);
+  ASSERT_GE(fd, 0);
+  termios tio{};
+  ASSERT_EQ(::tcgetattr(fd, &tio), 0);
+  cfmakeraw(&tio);
+  ASSERT_EQ(::tcsetattr(fd, TCSANOW, &tio), 0);
+  protocol::AckParser parser;
+  std::vector<protocol::Ack> acks;
+  auto ask = [&](protocol::Command command, std::initializer_list<std::uint8_t> args,
+                 std::uint16_t sequence) -> std::optional<protocol::Ack> {
+    const auto frame = protocol::encode_command(sequence, command, args);
+    EXPECT_EQ(::write(fd, frame.data(), frame.size()), static_cast<ssize_t>(frame.size()));
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+    while (std::chrono::steady_clock::now() < deadline) {
+      for (const auto& ack : acks)
+        if (ack.sequence == sequence) return ack;
+      pollfd p{fd, POLLIN, 0};
+      if (::poll(&p, 1, 1000) != 1) continue;
+      std::array<std::uint8_t, 4096> chunk{};
+      const ssize_t n = ::read(fd, chunk.data(), chunk.size());
+      if (n > 0) parser.feed(chunk.data(), static_cast<std::size_t>(n), acks);
+    }
+    return std::nullopt;
+  };
+  const auto identify = ask(protocol::Command::identify, {}, 1);
+  ASSERT_TRUE(identify.has_value());
+  const auto id = protocol::parse_identity(*identify);
+  ASSERT_TRUE(id.has_value());
+  EXPECT_EQ(id->chip, protocol::Chip::hmc5883l);
+  EXPECT_EQ(id->rate_hz, 100u);
+  const auto rate = ask(protocol::Command::set_rate, {160}, 2);
+  ASSERT_TRUE(rate.has_value());
+  EXPECT_TRUE(rate->ok());
+  const auto test = ask(protocol::Command::self_test, {}, 3);
+  ASSERT_TRUE(test.has_value());
+  const auto reading = protocol::parse_self_test(*test);
+  ASSERT_TRUE(reading.has_value());
+  const auto judgement = protocol::judge_self_test(*reading);
+  EXPECT_FALSE(judgement.pass);
+  ASSERT_FALSE(judgement.reasons.empty());
+  EXPECT_EQ(judgement.reasons[0], "z positive bias 17 counts outside 243..575");
+  const auto nonsense = ask(protocol::Command::set_range, {42}, 4);
+  ASSERT_TRUE(nonsense.has_value());
+  EXPECT_EQ(nonsense->status, protocol::AckStatus::unsupported_value);
+  ::close(fd);
   ::kill(sim.pid, SIGINT);
   EXPECT_EQ(wait_for(sim, std::chrono::seconds(10)), 0);
   ::close(sim.stdout_pipe);
