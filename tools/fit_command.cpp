@@ -19,6 +19,7 @@
 #include "commands.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/report/report.hpp"
+#include "magcal/report/verification.hpp"
 
 namespace magcal::tools {
 namespace {
@@ -217,24 +218,8 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
   return options;
 }
 
-// A matrix written by result_to_json: three rows of three finite numbers.
-Eigen::Matrix3d matrix_from_json(const nlohmann::json& value, const std::string& name) {
-  Eigen::Matrix3d m;
-  if (!value.is_array() || value.size() != 3) throw UsageError{name + " is not a 3x3 matrix"};
-  for (std::size_t r = 0; r < 3; ++r) {
-    const nlohmann::json& row = value[r];
-    if (!row.is_array() || row.size() != 3) throw UsageError{name + " is not a 3x3 matrix"};
-    for (std::size_t c = 0; c < 3; ++c) {
-      if (!row[c].is_number()) throw UsageError{name + " holds a value that is not a number"};
-      m(static_cast<Eigen::Index>(r), static_cast<Eigen::Index>(c)) = row[c].get<double>();
-    }
-  }
-  return m;
-}
-
-// The prior from an earlier `magcal fit` (or /result) JSON: calibration.K, K_stddev,
-// target_field and noise.sigma.
-fit::Prior read_prior(const std::string& path) {
+// The prior from an earlier `magcal fit` (or /result) JSON (report::prior_from_json).
+report::StoredPrior read_prior(const std::string& path) {
   std::FILE* file = std::fopen(path.c_str(), "rb");
   if (file == nullptr)
     throw UsageError{"--prior: cannot open '" + path + "': " + std::strerror(errno)};
@@ -244,26 +229,11 @@ fit::Prior read_prior(const std::string& path) {
   while ((got = std::fread(chunk, 1, sizeof chunk, file)) > 0) text.append(chunk, got);
   std::fclose(file);
   const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
-  const std::string where = "--prior " + path + ": ";
-  if (j.is_discarded() || !j.is_object() || !j.contains("calibration") ||
-      !j["calibration"].is_object()) {
-    throw UsageError{where + "not a magcal result JSON (no \"calibration\" object)"};
-  }
-  const nlohmann::json& calibration = j["calibration"];
-  fit::Prior prior;
   try {
-    prior.K = matrix_from_json(calibration.at("K"), "calibration.K");
-    prior.K_stddev = matrix_from_json(calibration.at("K_stddev"), "calibration.K_stddev");
-    prior.target_field = calibration.at("target_field").get<double>();
-    if (j.contains("noise") && j["noise"].contains("sigma")) {
-      prior.noise_sigma = j["noise"]["sigma"].get<double>();
-    }
-  } catch (const nlohmann::json::exception& error) {
-    throw UsageError{where + "missing or malformed calibration field (" + error.what() + ")"};
-  } catch (const UsageError& error) {
-    throw UsageError{where + error.message};
+    return report::prior_from_json(j);
+  } catch (const std::invalid_argument& error) {
+    throw UsageError{"--prior " + path + ": " + error.what()};
   }
-  return prior;
 }
 
 report::SampleFile read_input(const FitCommandOptions& options) {
@@ -300,10 +270,18 @@ int run(int argc, char** argv) {
   for (const std::string& warning : file.warnings) {
     std::fprintf(stderr, "magcal fit: %s: warning: %s\n", name.c_str(), warning.c_str());
   }
-  const fit::FitOutcome outcome =
-      options.prior.empty()
-          ? fit::fit_calibration(file.samples, options.fit)
-          : fit::fit_with_prior(file.samples, read_prior(options.prior), options.fit);
+  std::optional<report::StoredPrior> prior;
+  if (!options.prior.empty()) {
+    prior = read_prior(options.prior);
+    // The prior's K maps its own unit: samples in another unit would fit a scaled field.
+    if (prior->units != report::Units::unknown && options.fit.units != report::Units::unknown &&
+        prior->units != options.fit.units)
+      throw UsageError{"--prior " + options.prior + " is in " + report::to_string(prior->units) +
+                       ", the samples in " + report::to_string(options.fit.units)};
+  }
+  const fit::FitOutcome outcome = prior
+                                      ? fit::fit_with_prior(file.samples, prior->prior, options.fit)
+                                      : fit::fit_calibration(file.samples, options.fit);
   if (!outcome.ok()) {
     const fit::FitRefusal& refusal = *outcome.refusal;
     std::fputs((report::refusal_to_json(refusal).dump(2) + "\n").c_str(), stdout);

@@ -152,6 +152,50 @@ std::string unit_phrase(Units units) {
   return "the input's units";
 }
 
+// Text from a result JSON made safe inside a comment: a label or a by-id name is anyone's text,
+// and a newline or "*/" in it would end the comment and put the rest into the program.
+std::string comment_text(const json& value) {
+  if (!value.is_string()) return {};
+  std::string out;
+  for (const char c : value.get<std::string>()) {
+    const auto u = static_cast<unsigned char>(c);
+    const bool printable = u >= 0x20 && u != 0x7f;
+    if (c == '/' && !out.empty() && out.back() == '*') out += ' ';
+    out += printable ? c : '?';
+  }
+  return out;
+}
+
+// Where the calibration came from, when the result says: the session, the unit's label, the
+// chip and the bridge (the daemon's results carry them; a `magcal fit` result has none).
+std::string provenance_comment(const json& result, const char* prefix) {
+  std::string out;
+  const auto line = [&](const std::string& text) { out += std::string(prefix) + text + "\n"; };
+  if (result.contains("session_id")) line("session: " + comment_text(result["session_id"]));
+  if (result.contains("label")) line("label: " + comment_text(result["label"]));
+  if (result.contains("chip")) line("chip: " + comment_text(result["chip"]));
+  const auto found = result.find("bridge");
+  if (found == result.end() || !found->is_object()) return out;
+  const json& bridge = *found;
+  std::string text = comment_text(bridge.value("path", json())) + " (" +
+                     comment_text(bridge.value("kind", json())) + ")";
+  if (bridge.contains("by_id") && bridge["by_id"].is_string())
+    text += ", by-id " + comment_text(bridge["by_id"]);
+  line("bridge: " + text);
+  if (bridge.contains("usb") && bridge["usb"].is_object()) {
+    const json& usb = bridge["usb"];
+    line("usb: " + comment_text(usb.value("vendor_id", json())) + ":" +
+         comment_text(usb.value("product_id", json())) + " serial " +
+         (usb.value("serial", json()).is_string() ? comment_text(usb["serial"])
+                                                  : std::string("(none)")) +
+         (usb.value("product", json()).is_string() ? ", " + comment_text(usb["product"])
+                                                   : std::string()));
+  } else if (bridge.contains("note") && bridge["note"].is_string()) {
+    line("usb: none (" + comment_text(bridge["note"]) + ")");
+  }
+  return out;
+}
+
 std::string header_comment(const StoredCalibration& cal, const json& result, const char* prefix) {
   std::string out;
   std::string version = "unknown";
@@ -165,6 +209,7 @@ std::string header_comment(const StoredCalibration& cal, const json& result, con
     out += std::string(prefix) +
            "verdict: " + result.at("quality").at("verdict").get<std::string>() + "\n";
   }
+  out += provenance_comment(result, prefix);
   return out;
 }
 

@@ -32,7 +32,37 @@ double checked(double value, const std::string& name) {
   return value;
 }
 
+Eigen::Matrix3d matrix_of(const json& value, const std::string& name) {
+  if (!value.is_array() || value.size() != 3)
+    throw std::invalid_argument("result JSON: '" + name + "' is not a 3x3 array");
+  Eigen::Matrix3d out;
+  for (Eigen::Index r = 0; r < 3; ++r)
+    out.row(r) = vector_of(value[static_cast<std::size_t>(r)], name + "[" + std::to_string(r) + "]")
+                     .transpose();
+  return out;
+}
+
 }  // namespace
+
+StoredPrior prior_from_json(const json& result) {
+  if (!result.is_object() || !result.contains("calibration") || !result["calibration"].is_object())
+    throw std::invalid_argument("not a magcal result JSON (no 'calibration' object)");
+  const json& calibration = result["calibration"];
+  StoredPrior out;
+  for (const char* key : {"K", "K_stddev", "target_field"})
+    if (!calibration.contains(key))
+      throw std::invalid_argument(std::string("result JSON has no 'calibration.") + key + "'");
+  out.prior.K = matrix_of(calibration["K"], "calibration.K");
+  out.prior.K_stddev = matrix_of(calibration["K_stddev"], "calibration.K_stddev");
+  out.prior.target_field = finite_number(calibration["target_field"], "calibration.target_field");
+  if (result.contains("noise") && result["noise"].is_object() && result["noise"].contains("sigma"))
+    out.prior.noise_sigma = finite_number(result["noise"]["sigma"], "noise.sigma");
+  const auto units = result.contains("units") && result["units"].is_string()
+                         ? parse_units(result["units"].get<std::string>())
+                         : std::nullopt;
+  out.units = units.value_or(Units::unknown);
+  return out;
+}
 
 AppliedCalibration calibration_from_json(const json& result) {
   if (!result.is_object() || !result.contains("calibration") || !result["calibration"].is_object())

@@ -8,6 +8,7 @@
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>
 
+#include "magcal/fit/fit.hpp"
 #include "magcal/fit/verify.hpp"
 
 namespace magcal::report {
@@ -20,6 +21,16 @@ struct AppliedCalibration {
   double target_field = 1;
 };
 AppliedCalibration calibration_from_json(const nlohmann::json& result_json);
+
+// The prior of fit::fit_with_prior from an earlier result JSON: calibration.K, K_stddev,
+// target_field and noise.sigma, and the unit its K applies to ("units"; unknown when absent).
+// Throws std::invalid_argument naming what is missing or not finite. Whether the values make a
+// usable prior (K invertible, stddev >= 0) is fit_with_prior's check, a refusal.
+struct StoredPrior {
+  fit::Prior prior;
+  fit::FitOptions::Units units = fit::FitOptions::Units::unknown;
+};
+StoredPrior prior_from_json(const nlohmann::json& result_json);
 
 // {"kind": "verification", "units", "calibration" (the result's, unchanged), "verification"
 // {center, radius, radius_std}, "residuals" {mean, rms, max_abs, p95_abs}, "coverage" (as in
