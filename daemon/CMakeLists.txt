@@ -17,6 +17,8 @@ add_library(magcald_core STATIC
   src/device_reader.cpp
   src/sim_bridge.cpp
   src/daemon_service.cpp
+  src/results_route.cpp
+  src/fit_inputs.cpp
   src/device_identity.cpp
   src/result_hook.cpp)
 target_include_directories(magcald_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)

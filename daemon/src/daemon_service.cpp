@@ -89,6 +89,10 @@ Reply DaemonService::start_session(const json& body) {
       request.auto_stop_coverage = value.get<double>();
     }
   }
+  // Which bridge, read when the session starts: the adapter could be swapped between sessions.
+  request.bridge = device_identity_json(identify_device(device_.status().path, "/", "/"));
+  request.chip = protocol::to_string(device_.sample_chip());
+  request.units = to_string(device_.sample_units());
   auto session = store_.start(request);
   if (!session) {
     const json current = store_.current_session_json();
@@ -112,7 +116,7 @@ Reply DaemonService::fit(const json& body) {
   options.units = stored_units;
   if (!body.is_null()) {
     if (!body.is_object()) return error_reply(400, "BAD_REQUEST", "the body must be a JSON object");
-    if (auto error = unknown_key(body, {"model", "form", "field", "units", "acceptance"}))
+    if (auto error = unknown_key(body, {"model", "form", "field", "units", "acceptance", "prior"}))
       return *error;
     if (body.contains("units") && !body["units"].is_null()) {
       const auto units =
@@ -151,6 +155,9 @@ Reply DaemonService::fit(const json& body) {
   }
   report::AcceptanceLimits limits;
   if (auto error = request_acceptance(body, limits)) return *error;
+  std::optional<report::StoredPrior> prior;
+  std::string prior_session;
+  if (auto error = request_prior(body, options.units, prior, prior_session)) return *error;
   auto snapshot = store_.snapshot();
   if (!snapshot)
     return error_reply(409, "NO_SESSION", "there is no session to fit; POST /start first");
@@ -158,7 +165,9 @@ Reply DaemonService::fit(const json& body) {
     const double factor = *conversion_factor(stored_units, options.units);
     for (auto& sample : snapshot->samples) sample *= factor;
   }
-  const fit::FitOutcome outcome = fit::fit_calibration(snapshot->samples, options);
+  const fit::FitOutcome outcome =
+      prior ? fit::fit_with_prior(snapshot->samples, prior->prior, options)
+            : fit::fit_calibration(snapshot->samples, options);
   if (!outcome.ok()) return json_reply(422, report::refusal_to_json(*outcome.refusal));
   report::ResultContext context;
   context.units = options.units;
@@ -168,7 +177,8 @@ Reply DaemonService::fit(const json& body) {
     result["acceptance"] = report::evaluate_acceptance(result, limits);
     ++(result["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
   }
-  result["bridge"] = device_identity_json(identify_device(device_.status().path, "/", "/"));
+  if (prior) result["prior"] = {{"session_id", prior_session}};
+  add_session_identity(result, snapshot->session_id);
   const std::uint64_t seq =
       store_.store_result(snapshot->session_id, result, fit::to_string(outcome.result->verdict));
   if (hook_ != nullptr && seq != 0)
@@ -202,7 +212,10 @@ Reply DaemonService::verify(const json& body) {
   if (!body.is_object())
     return error_reply(400, "BAD_REQUEST",
                        R"(the body must be a JSON object, e.g. {"calibration": "latest"})");
-  if (auto error = unknown_key(body, {"calibration", "acceptance"})) return *error;
+  if (auto error = unknown_key(body, {"calibration", "acceptance", "session"})) return *error;
+  if (body.contains("session") && !body["session"].is_null() && !body["session"].is_string())
+    return error_reply(400, "BAD_REQUEST",
+                       "session must be the id of the session to verify (default: the current)");
   if (!body.contains("calibration") || !body["calibration"].is_string())
     return error_reply(400, "BAD_REQUEST",
                        "calibration must be a session id or \"latest\" (the newest fit)");
@@ -228,16 +241,29 @@ Reply DaemonService::verify(const json& body) {
   } catch (const std::invalid_argument& error) {
     return error_reply(422, "BAD_CALIBRATION", error.what());
   }
-  auto snapshot = store_.snapshot();
-  if (!snapshot)
-    return error_reply(409, "NO_SESSION", "there is no session to verify; POST /start first");
+  std::optional<FitSnapshot> snapshot;
+  if (body.contains("session") && body["session"].is_string()) {
+    const std::string id = body["session"].get<std::string>();
+    if (!store_.session_json(id))
+      return error_reply(404, "NO_SUCH_SESSION", "no session '" + id + "'");
+    std::string why;
+    snapshot = store_.session_samples(id, &why);
+    if (!snapshot)
+      return error_reply(409, "SAMPLES_UNAVAILABLE",
+                         "the samples of session '" + id + "' cannot be read: " + why);
+  } else {
+    snapshot = store_.snapshot();
+    if (!snapshot)
+      return error_reply(409, "NO_SESSION", "there is no session to verify; POST /start first");
+  }
+  if (auto error = match_units(*stored, snapshot->session_id, snapshot->samples)) return *error;
   const fit::VerificationOutcome outcome = fit::verify_calibration(
       snapshot->samples, calibration.K, calibration.b, calibration.target_field);
   if (!outcome.ok()) return json_reply(422, report::verification_refusal_to_json(*outcome.refusal));
   json verification = report::verification_to_json(*outcome.result, *stored);
   verification["session_id"] = snapshot->session_id;
   verification["calibration_source"] = {{"session_id", source_session}};
-  verification["bridge"] = device_identity_json(identify_device(device_.status().path, "/", "/"));
+  add_session_identity(verification, snapshot->session_id);
   if (!limits.empty()) {
     verification["acceptance"] = report::evaluate_acceptance(verification, limits);
     ++(verification["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);

@@ -12,11 +12,15 @@
 #include "device_reader.hpp"
 
 #include "magcal/report/acceptance.hpp"
+#include "magcal/report/verification.hpp"
+#include "magcal/units.hpp"
 #include "magcal/web/service.hpp"
 #include "result_hook.hpp"
 #include "session_store.hpp"
 
 namespace magcal::daemon {
+
+using magcal::Unit;
 
 class DaemonService final : public web::Service {
  public:
@@ -26,7 +30,8 @@ class DaemonService final : public web::Service {
   web::Reply stop_session() override;
   web::Reply fit(const nlohmann::json& body) override;
   // Applies a stored calibration ({"calibration": "<session id>"|"latest"}) unchanged to the
-  // current session's samples (a second rotation), judged by the acceptance limits.
+  // current session's samples, or those of {"session": "<id>"} (a second rotation), judged by
+  // the acceptance limits.
   web::Reply verify(const nlohmann::json& body) override;
   web::Reply result(const std::optional<std::string>& format) override;
   web::Reply result_with(const std::string& id, const std::optional<std::string>& format,
@@ -38,6 +43,8 @@ class DaemonService final : public web::Service {
   web::Reply session_result(const std::string& id,
                             const std::optional<std::string>& format) override;
   std::string metrics() override;
+  // GET /results?since= (results_route.cpp).
+  web::Reply results(const std::optional<std::string>& since) override;
 
   // The config's [acceptance] limits; call before the server starts (read by HTTP workers).
   void set_acceptance(report::AcceptanceLimits limits);
@@ -49,6 +56,18 @@ class DaemonService final : public web::Service {
   // The limits of a request: the config's, overridden by the body's "acceptance" (400 if bad).
   std::optional<web::Reply> request_acceptance(const nlohmann::json& body,
                                                report::AcceptanceLimits& limits) const;
+
+  // The prior a /fit body names ({"prior": "<session id>"|"latest"}): 400 for a bad field, 404
+  // for no such result, 422 for a result that is no prior for a fit in `units` (fit_inputs.cpp).
+  std::optional<web::Reply> request_prior(const nlohmann::json& body, Unit units,
+                                          std::optional<report::StoredPrior>& prior,
+                                          std::string& source_session);
+  // Converts a session's samples to the unit of the calibration to apply (`result`'s "units");
+  // 422 UNITS_MISMATCH when no factor relates the two (counts and a physical unit).
+  std::optional<web::Reply> match_units(const nlohmann::json& result, const std::string& session_id,
+                                        std::vector<Eigen::Vector3d>& samples);
+  // session_id, label and the session's bridge, into a result or verification JSON.
+  void add_session_identity(nlohmann::json& out, const std::string& session_id);
 
   SessionStore& store_;
   const DeviceReader& device_;

@@ -124,6 +124,9 @@ json Session::to_json() const {
       {"max_samples", optional_json(max_samples)},
       {"duration_s", optional_json(duration_s)},
       {"auto_stop_coverage", optional_json(auto_stop_coverage)},
+      {"bridge", bridge},
+      {"chip", chip.empty() ? json(nullptr) : json(chip)},
+      {"units", units.empty() ? json(nullptr) : json(units)},
   };
 }
 

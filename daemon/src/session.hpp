@@ -66,6 +66,10 @@ class Session {
   std::optional<std::uint64_t> max_samples;
   std::optional<double> duration_s;          // seconds
   std::optional<double> auto_stop_coverage;  // fraction 0..1
+  // Which bridge, chip and sample unit the session was collected from, as they were at its
+  // start (device_identity_json; "hmc5883l"...; "uT"...). Null/empty for sessions saved before.
+  nlohmann::json bridge;
+  std::string chip, units;
 
   std::uint64_t sample_count = 0;  // authoritative (old sessions release their samples)
   SampleChunks samples;            // held for the newest session only, counts

@@ -347,6 +347,9 @@ std::optional<json> SessionStore::start_locked(const StartRequest& request) {
   s->max_samples = request.max_samples.value_or(default_max_samples_);
   s->duration_s = request.duration_s;
   s->auto_stop_coverage = request.auto_stop_coverage;
+  s->bridge = request.bridge;
+  s->chip = request.chip;
+  s->units = request.units;
   s->collecting = true;
   s->directory = state_dir_ / "sessions" / s->id;
   changed_locked(*s);
@@ -383,6 +386,49 @@ std::optional<FitSnapshot> SessionStore::copy_samples(std::size_t from, std::siz
     view = s->samples.view(from, to);  // chunk pointers only: the copy is made unlocked
   }
   return FitSnapshot{std::move(id), view.copy()};
+}
+
+std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
+                                                         std::string* error) {
+  fs::path file;
+  {
+    std::lock_guard lock(mutex_);
+    const Stored* s = find_locked(id);
+    if (s == nullptr) {
+      if (error != nullptr) *error = "no session '" + id + "'";
+      return std::nullopt;
+    }
+    if (s == current_locked()) {
+      const SampleChunks::View view = s->samples.view(0, SIZE_MAX);
+      return FitSnapshot{id, view.copy()};
+    }
+    file = s->directory / "samples.csv";
+  }
+  // An older session is on disk only; reading it must not hold up the I/O thread or /status.
+  storage::LoadedSamples loaded = storage::read_samples_csv(file);
+  if (loaded.error) {
+    if (error != nullptr) *error = *loaded.error;
+    return std::nullopt;
+  }
+  return FitSnapshot{id, std::move(loaded.samples)};
+}
+
+std::vector<SessionStore::ResultEntry> SessionStore::results_since(
+    std::uint64_t since_seq, const std::optional<std::string>& since_time, std::size_t limit,
+    std::uint64_t& latest_seq) {
+  std::vector<ResultEntry> entries;
+  std::lock_guard lock(mutex_);
+  latest_seq = result_seq_;
+  for (const auto& s : sessions_) {
+    if (!s->result) continue;
+    // fitted_at is always "YYYY-MM-DDTHH:MM:SSZ" (utc_iso8601), so text order is time order.
+    const bool newer = since_time ? s->fitted_at > *since_time : s->result_seq > since_seq;
+    if (newer) entries.push_back({s->id, s->result_seq, s->fitted_at, *s->result});
+  }
+  std::sort(entries.begin(), entries.end(),
+            [](const auto& a, const auto& b) { return a.result_seq < b.result_seq; });
+  if (entries.size() > limit) entries.resize(limit);
+  return entries;
 }
 
 std::uint64_t SessionStore::store_result(const std::string& session_id, const json& result,
@@ -598,6 +644,9 @@ void SessionStore::load_session_locked(const fs::path& directory) {
     s->duration_s = optional_field<double>(saved, "duration_s");
     s->auto_stop_coverage = optional_field<double>(saved, "auto_stop_coverage");
     s->rate_hz = optional_field<double>(saved, "rate_hz").value_or(0);
+    if (saved.contains("bridge") && saved["bridge"].is_object()) s->bridge = saved["bridge"];
+    s->chip = string_field(saved, "chip");
+    s->units = string_field(saved, "units");
     s->sample_count = optional_field<std::uint64_t>(saved, "samples").value_or(0);
     if (saved.contains("coverage") && saved["coverage"].is_object()) {
       const std::string hit = string_field(saved["coverage"], "hit");

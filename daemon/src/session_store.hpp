@@ -46,6 +46,8 @@ struct StartRequest {
   std::optional<std::uint64_t> max_samples;  // stop after this many samples
   std::optional<double> duration_s;          // stop after this long, seconds
   std::optional<double> auto_stop_coverage;  // stop when coverage fraction reaches this (0..1]
+  nlohmann::json bridge;                     // device_identity_json of the device, at the start
+  std::string chip, units;                   // the samples' chip and unit, at the start
 };
 
 struct FitSnapshot {
@@ -104,6 +106,22 @@ class SessionStore {
   // Its samples [from, to) (clamped to what it holds). Holds the lock only to take the chunk
   // pointers; the copy is made after, so a long copy does not block the I/O thread or /status.
   std::optional<FitSnapshot> copy_samples(std::size_t from, std::size_t to);
+  // The samples of session `id`: from memory for the newest session, else read from its
+  // samples.csv (outside the lock). nullopt for an unknown id or an unreadable file (`error`
+  // says which, when given).
+  std::optional<FitSnapshot> session_samples(const std::string& id, std::string* error = nullptr);
+  // Results stored after `since_seq` (a result_seq) or, when `since_time` is given, fitted after
+  // that ISO 8601 UTC time, oldest first, at most `limit` of them; see GET /results.
+  struct ResultEntry {
+    std::string session_id;
+    std::uint64_t result_seq = 0;
+    std::string fitted_at;
+    nlohmann::json result;
+  };
+  // `latest_seq` gets the newest result_seq when the list was taken (same lock).
+  std::vector<ResultEntry> results_since(std::uint64_t since_seq,
+                                         const std::optional<std::string>& since_time,
+                                         std::size_t limit, std::uint64_t& latest_seq);
   // Stores a fit of `session_id`'s samples; returns its result_seq (0 if the session is gone).
   std::uint64_t store_result(const std::string& session_id, const nlohmann::json& result,
                              const std::string& verdict);

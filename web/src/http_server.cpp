@@ -184,6 +184,7 @@ enum class RouteId {
   sessions,
   session,
   session_result,
+  results,
   health,
   metrics,
   events,
@@ -204,7 +205,7 @@ bool valid_session_id(std::string_view id) {
 }
 
 Route resolve(const std::string& path) {
-  static const std::array<std::pair<std::string_view, RouteId>, 13> exact = {{
+  static const std::array<std::pair<std::string_view, RouteId>, 14> exact = {{
       {"/start", RouteId::start},
       {"/stop", RouteId::stop},
       {"/fit", RouteId::fit},
@@ -213,6 +214,7 @@ Route resolve(const std::string& path) {
       {"/status", RouteId::status},
       {"/samples", RouteId::samples},
       {"/sessions", RouteId::sessions},
+      {"/results", RouteId::results},
       {"/health", RouteId::health},
       {"/metrics", RouteId::metrics},
       {"/events", RouteId::events},
@@ -627,6 +629,12 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
       return;
     case RouteId::session_result:
       apply(service.result_with(route.argument, format, export_params), res);
+      return;
+    case RouteId::results:
+      apply(service.results(req.has_param("since")
+                                ? std::optional<std::string>(req.get_param_value("since"))
+                                : std::nullopt),
+            res);
       return;
     case RouteId::health:
       set_json(res, 200, {{"ok", true}});

@@ -45,6 +45,12 @@ class Service {
   virtual Reply session(const std::string& id) = 0;  // GET /sessions/{id}
   virtual Reply session_result(const std::string& id, const std::optional<std::string>& format) = 0;
   virtual std::string metrics() = 0;  // Prometheus text exposition, names prefixed magcal_
+  // GET /results[?since=SEQ|TIME]: the results stored after result_seq SEQ, or fitted after the
+  // UTC time TIME, for a collector that polls. `since` is passed on unchecked.
+  virtual Reply results(const std::optional<std::string>& since) {
+    (void)since;
+    return error_reply(404, "NOT_FOUND", "no such path: /results");
+  }
   // The export's other query parameters (driver, external, orient; web/API.md), passed on
   // unchecked with the result routes; id empty for GET /result. By default ignored.
   using ExportParams = std::map<std::string, std::string>;

@@ -1,0 +1,83 @@
+// What a fit or a verification takes from the store besides the samples: the prior a request
+// names, and the identity of the session (which unit, which bridge) written into its result.
+#include "daemon_service.hpp"
+#include "device_identity.hpp"
+#include "magcal/report/verification.hpp"
+
+namespace magcal::daemon {
+
+using nlohmann::json;
+using web::error_reply;
+using web::Reply;
+
+std::optional<Reply> DaemonService::request_prior(const json& body, Unit units,
+                                                  std::optional<report::StoredPrior>& prior,
+                                                  std::string& source_session) {
+  if (!body.is_object() || !body.contains("prior") || body["prior"].is_null()) return std::nullopt;
+  if (!body["prior"].is_string())
+    return error_reply(400, "BAD_REQUEST",
+                       "prior must be a session id or \"latest\" (the newest fit)");
+  const std::string source = body["prior"].get<std::string>();
+  std::optional<json> stored;
+  source_session = source;
+  if (source == "latest") {
+    stored = store_.latest_result();
+    const json summary = store_.latest_result_summary();
+    if (summary.is_object()) source_session = summary.value("session_id", std::string());
+  } else {
+    stored = store_.session_result(source);
+  }
+  if (!stored)
+    return error_reply(404, "NO_RESULT",
+                       source == "latest" ? std::string("no fit yet to use as the prior")
+                                          : "session '" + source + "' has no fit (or is unknown)");
+  try {
+    prior = report::prior_from_json(*stored);
+  } catch (const std::invalid_argument& error) {
+    return error_reply(422, "BAD_PRIOR", "the prior's result: " + std::string(error.what()));
+  }
+  // K maps the unit it was fitted in: samples in another unit would fit a scaled field.
+  if (prior->units != Unit::unknown && prior->units != units)
+    return error_reply(422, "PRIOR_UNITS",
+                       std::string("the prior was fitted in ") + to_string(prior->units) +
+                           " and this fit is in " + to_string(units) + " (ask for \"units\": \"" +
+                           to_string(prior->units) + "\")");
+  return std::nullopt;
+}
+
+std::optional<Reply> DaemonService::match_units(const json& result, const std::string& session_id,
+                                                std::vector<Eigen::Vector3d>& samples) {
+  const auto session = store_.session_json(session_id);
+  std::optional<Unit> from;
+  if (session && session->contains("units") && (*session)["units"].is_string())
+    from = parse_unit((*session)["units"].get<std::string>());
+  if (!from || *from == Unit::unknown) from = device_.sample_units();
+  std::optional<Unit> to;
+  if (result.contains("units") && result["units"].is_string())
+    to = parse_unit(result["units"].get<std::string>());
+  if (!to || *to == Unit::unknown || *to == *from) return std::nullopt;
+  const auto factor = conversion_factor(*from, *to);
+  if (!factor)
+    return error_reply(422, "UNITS_MISMATCH",
+                       std::string("the calibration is in ") + to_string(*to) +
+                           " and the samples of session '" + session_id + "' in " +
+                           to_string(*from) + ", which cannot be converted");
+  for (auto& sample : samples) sample *= *factor;
+  return std::nullopt;
+}
+
+void DaemonService::add_session_identity(json& out, const std::string& session_id) {
+  out["session_id"] = session_id;
+  const auto session = store_.session_json(session_id);
+  if (session && session->contains("label") && (*session)["label"].is_string())
+    out["label"] = (*session)["label"];
+  if (session && session->contains("bridge") && (*session)["bridge"].is_object()) {
+    out["bridge"] = (*session)["bridge"];  // as it was when the samples were collected
+  } else {
+    // A session saved before sessions recorded their bridge: the bridge of now, said so.
+    out["bridge"] = device_identity_json(identify_device(device_.status().path, "/", "/"));
+    out["bridge"]["note"] = "identified at the fit; the session did not record its bridge";
+  }
+}
+
+}  // namespace magcal::daemon

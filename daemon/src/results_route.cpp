@@ -1,0 +1,74 @@
+// GET /results?since=SEQ|TIME: the results a collector has not seen yet. A collector keeps the
+// reply's next_since and asks again with it; nothing is lost between two polls, since result_seq
+// only grows (a restart resumes from the largest one on disk).
+#include <cctype>
+#include <string>
+
+#include "daemon_service.hpp"
+
+namespace magcal::daemon {
+
+namespace {
+
+// Results per reply: a collector far behind pages through them ("more": true).
+constexpr std::size_t kResultsPerReply = 100;
+
+// "2026-12-15T06:00:00Z", exactly the form fitted_at is written in (so text order is time order).
+bool is_utc_time(const std::string& text) {
+  static constexpr std::string_view pattern = "dddd-dd-ddTdd:dd:ddZ";
+  if (text.size() != pattern.size()) return false;
+  for (std::size_t i = 0; i < text.size(); ++i) {
+    const bool digit = std::isdigit(static_cast<unsigned char>(text[i])) != 0;
+    if (pattern[i] == 'd' ? !digit : text[i] != pattern[i]) return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+web::Reply DaemonService::results(const std::optional<std::string>& since) {
+  std::uint64_t since_seq = 0;
+  std::optional<std::string> since_time;
+  if (since) {
+    const bool digits = !since->empty() && since->size() <= 19 &&
+                        since->find_first_not_of("0123456789") == std::string::npos;
+    if (digits) {
+      since_seq = std::stoull(*since);
+    } else if (is_utc_time(*since)) {
+      since_time = *since;
+    } else {
+      return web::error_reply(400, "BAD_REQUEST",
+                              "since must be a result_seq (an integer >= 0) or a UTC time like "
+                              "2026-12-15T06:00:00Z");
+    }
+  }
+  std::uint64_t latest_seq = 0;
+  // One more than a reply holds, to know whether there are more.
+  auto entries = store_.results_since(since_seq, since_time, kResultsPerReply + 1, latest_seq);
+  const bool more = entries.size() > kResultsPerReply;
+  if (more) entries.resize(kResultsPerReply);
+  nlohmann::json list = nlohmann::json::array();
+  for (auto& entry : entries) {
+    const nlohmann::json& result = entry.result;
+    nlohmann::json verdict = nullptr, pass = nullptr;
+    if (result.contains("quality") && result["quality"].is_object())
+      verdict = result["quality"].value("verdict", nlohmann::json());
+    if (result.contains("acceptance") && result["acceptance"].is_object())
+      pass = result["acceptance"].value("pass", nlohmann::json());
+    list.push_back({{"session_id", entry.session_id},
+                    {"result_seq", entry.result_seq},
+                    {"fitted_at", entry.fitted_at},
+                    {"verdict", verdict},
+                    {"acceptance_pass", pass},
+                    {"result", std::move(entry.result)}});
+  }
+  // Without more to page through, the newest seq at the time of the look: a result stored
+  // after it has a larger seq, so the next poll sees it. (Below `since` when the state dir
+  // was emptied: the collector then follows the new count.)
+  const std::uint64_t next = more ? list.back()["result_seq"].get<std::uint64_t>() : latest_seq;
+  web::Reply reply;
+  reply.body = {{"results", std::move(list)}, {"next_since", next}, {"more", more}};
+  return reply;
+}
+
+}  // namespace magcal::daemon
