@@ -5,7 +5,7 @@
 #   magcal run     (tools/run_command.cpp)     the rig client of magcald (cpp-httplib's client)
 #   magcal-sim     (tools/magcal_sim.cpp)      play a bridge with a magnetometer inside
 add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp verify_command.cpp
-  accept_option.cpp run_command.cpp)
+  accept_option.cpp run_command.cpp daemon_client.cpp)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MAGCAL_TOOLS_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 target_link_libraries(magcal PRIVATE magcal_report magcal_fit magcal_protocol magcal_warnings

@@ -2,7 +2,8 @@
 // progress, stops on the condition or the timeout, fits, optionally verifies on a second
 // rotation, writes an export, prints the result JSON.
 // Exit status: 0 pass, 3 fail (acceptance), 1 could not fit or verify, 2 error (or Ctrl-C, after
-// the session was stopped).
+// the session was stopped). With --until-pass, a unit that fails or cannot be fitted is turned
+// again, up to --attempts times; the status is the last attempt's.
 #include <signal.h>
 #include <unistd.h>
 
@@ -16,11 +17,10 @@
 #include <string>
 #include <thread>
 
-#include <httplib.h>
-
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
+#include "daemon_client.hpp"
 
 namespace magcal::tools {
 namespace {
@@ -34,7 +34,8 @@ constexpr const char* kRunUsage =
     "reaches --until-coverage (or at --timeout), fits, optionally verifies on a second\n"
     "rotation, writes an export and prints the result JSON (the verification JSON with\n"
     "--verify). Exit status: 0 pass, 3 fail (the result's acceptance), 1 could not fit or\n"
-    "verify, 2 error; Ctrl-C stops the session and exits 2.\n"
+    "verify, 2 error; Ctrl-C stops the session and exits 2. With --until-pass the status is\n"
+    "the last attempt's.\n"
     "\n"
     "options:\n"
     "  --daemon URL         e.g. http://127.0.0.1:8750 (required)\n"
@@ -44,6 +45,9 @@ constexpr const char* kRunUsage =
     "  --timeout S          stop a rotation after S seconds at the latest (default 120)\n"
     "  --fit-body JSON      body of POST /fit, e.g. '{\"acceptance\": {\"coverage_min\": 0.9}}'\n"
     "  --verify             after the fit, collect a second rotation and verify on it\n"
+    "  --until-pass         when the unit fails (exit 3) or cannot be fitted (exit 1), turn\n"
+    "                       it again: a new session, fit (and verification), until it passes\n"
+    "  --attempts N         at most N attempts with --until-pass (default 3, 1 to 100)\n"
     "  --export c|ardupilot|px4 --output F\n"
     "                       write the result's export to F\n"
     "  --quiet              no progress\n"
@@ -68,6 +72,8 @@ struct RunOptions {
   double timeout_s = 120;
   json fit_body = json::object();
   bool verify = false;
+  bool until_pass = false;
+  int attempts = 3;  // with until_pass
   std::optional<std::string> export_format;
   std::optional<std::string> output;
   bool quiet = false;
@@ -88,14 +94,6 @@ double parse_number(const std::string& option, const std::string& text, double l
   return value;
 }
 
-std::string read_token(const std::string& path) {
-  std::ifstream in(path);
-  std::string line;
-  if (!in || !std::getline(in, line) || line.empty())
-    throw Failure{2, "--token-file " + path + ": cannot read a token (first line, non-empty)"};
-  return line;
-}
-
 RunOptions parse_arguments(int argc, char** argv) {
   RunOptions o;
   for (int i = 1; i < argc; ++i) {
@@ -109,7 +107,7 @@ RunOptions parse_arguments(int argc, char** argv) {
     } else if (arg == "--daemon") {
       o.daemon = value();
     } else if (arg == "--token-file") {
-      o.token = read_token(value());
+      o.token = read_token_file(value());
     } else if (arg == "--label") {
       o.label = value();
     } else if (arg == "--until-coverage") {
@@ -121,6 +119,13 @@ RunOptions parse_arguments(int argc, char** argv) {
       if (!o.fit_body.is_object()) throw Failure{2, "--fit-body must be a JSON object"};
     } else if (arg == "--verify") {
       o.verify = true;
+    } else if (arg == "--until-pass") {
+      o.until_pass = true;
+    } else if (arg == "--attempts") {
+      const std::string text = value();
+      const double n = parse_number(arg, text, 0, 100);
+      if (n != std::floor(n)) throw Failure{2, "--attempts '" + text + "' must be an integer"};
+      o.attempts = static_cast<int>(n);
     } else if (arg == "--export") {
       o.export_format = value();
       if (*o.export_format != "c" && *o.export_format != "ardupilot" && *o.export_format != "px4")
@@ -135,58 +140,14 @@ RunOptions parse_arguments(int argc, char** argv) {
   }
   if (o.help) return o;
   if (o.daemon.empty()) throw Failure{2, "--daemon URL is required"};
+  if (o.attempts < 1) throw Failure{2, "--attempts must be at least 1"};
   if (o.export_format.has_value() != o.output.has_value())
     throw Failure{2, "--export and --output go together"};
   return o;
 }
 
-class Daemon {
- public:
-  explicit Daemon(const RunOptions& options) : client_(options.daemon) {
-    if (!client_.is_valid()) throw Failure{2, "--daemon '" + options.daemon + "' is not a URL"};
-    client_.set_connection_timeout(5);
-    // A fit of a long session takes a while on a loaded rig computer.
-    client_.set_read_timeout(60);
-    if (options.token) client_.set_bearer_token_auth(options.token->c_str());
-    daemon_ = options.daemon;
-  }
-
-  // The reply; throws Failure{2} when the daemon cannot be reached.
-  std::pair<int, std::string> request(const char* method, const std::string& path,
-                                      const json& body = nullptr) {
-    httplib::Result result =
-        std::string(method) == "GET"
-            ? client_.Get(path)
-            : client_.Post(path, body.is_null() ? "" : body.dump(), "application/json");
-    if (!result)
-      throw Failure{2, "cannot reach magcald at " + daemon_ + " (" + std::string(method) + " " +
-                           path + ": " + httplib::to_string(result.error()) + ")"};
-    return {result->status, result->body};
-  }
-
-  json request_json(const char* method, const std::string& path, const json& body = nullptr,
-                    int* status = nullptr) {
-    const auto [code, text] = request(method, path, body);
-    if (status != nullptr) *status = code;
-    json parsed = json::parse(text, nullptr, false);
-    if (parsed.is_discarded())
-      throw Failure{2, std::string(method) + " " + path + ": reply is not JSON"};
-    return parsed;
-  }
-
- private:
-  httplib::Client client_;
-  std::string daemon_;
-};
-
-std::string error_text(const json& reply) {
-  if (reply.contains("error") && reply["error"].is_object())
-    return reply["error"].value("code", "?") + ": " + reply["error"].value("message", "");
-  return reply.dump();
-}
-
 // One rotation: start, show progress, stop at the condition or the timeout.
-void collect(Daemon& daemon, const RunOptions& options, const char* what) {
+void collect(DaemonClient& daemon, const RunOptions& options, const char* what) {
   json start = {{"auto_stop_coverage", options.until_coverage}};
   if (options.label) start["label"] = *options.label;
   int status = 0;
@@ -230,24 +191,31 @@ void collect(Daemon& daemon, const RunOptions& options, const char* what) {
   if (g_interrupted) throw Failure{2, "interrupted; the session was stopped"};
 }
 
-int run(int argc, char** argv) {
-  const RunOptions options = parse_arguments(argc, argv);
-  if (options.help) {
-    std::fputs(kRunUsage, stdout);
-    return 0;
-  }
-  struct sigaction action = {};
-  action.sa_handler = on_interrupt;
-  sigaction(SIGINT, &action, nullptr);
-  sigaction(SIGTERM, &action, nullptr);
+struct Attempt {
+  int exit_code = 0;  // 0 pass, 3 fail, 1 could not fit or verify
+  json reply;         // the result, verification or refusal JSON
+};
 
-  Daemon daemon(options);
+// Names the failing checks on stderr; true when the reply passed (or was not judged).
+bool report_acceptance(const json& reply) {
+  if (!reply.contains("acceptance") || reply["acceptance"].value("pass", false)) return true;
+  for (const json& check : reply["acceptance"]["checks"])
+    if (!check.value("pass", false))
+      std::fprintf(stderr, "magcal run: acceptance failed: %s (value %s, limit %s)\n",
+                   check.value("name", "?").c_str(), check["value"].dump().c_str(),
+                   check["limit"].dump().c_str());
+  return false;
+}
+
+// One unit, once: a rotation, the fit, the export, optionally a second rotation and its
+// verification. Throws Failure{2} for an error (which no new attempt mends).
+Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
   collect(daemon, options, "rotation 1");
   int status = 0;
   json result = daemon.request_json("POST", "/fit", options.fit_body, &status);
   if (status == 422) {
-    std::fputs((result.dump(2) + "\n").c_str(), stdout);
-    throw Failure{1, "cannot calibrate: " + error_text(result)};
+    std::fprintf(stderr, "magcal run: cannot calibrate: %s\n", error_text(result).c_str());
+    return {1, result};
   }
   if (status != 200) throw Failure{2, "POST /fit: " + error_text(result)};
   if (options.export_format) {
@@ -263,21 +231,45 @@ int run(int argc, char** argv) {
       body["acceptance"] = options.fit_body["acceptance"];
     result = daemon.request_json("POST", "/verify", body, &status);
     if (status == 422) {
-      std::fputs((result.dump(2) + "\n").c_str(), stdout);
-      throw Failure{1, "cannot verify: " + error_text(result)};
+      std::fprintf(stderr, "magcal run: cannot verify: %s\n", error_text(result).c_str());
+      return {1, result};
     }
     if (status != 200) throw Failure{2, "POST /verify: " + error_text(result)};
   }
-  std::fputs((result.dump(2) + "\n").c_str(), stdout);
-  if (result.contains("acceptance") && !result["acceptance"].value("pass", false)) {
-    for (const json& check : result["acceptance"]["checks"])
-      if (!check.value("pass", false))
-        std::fprintf(stderr, "magcal run: acceptance failed: %s (value %s, limit %s)\n",
-                     check.value("name", "?").c_str(), check["value"].dump().c_str(),
-                     check["limit"].dump().c_str());
-    return 3;
+  return {report_acceptance(result) ? 0 : 3, result};
+}
+
+int run(int argc, char** argv) {
+  const RunOptions options = parse_arguments(argc, argv);
+  if (options.help) {
+    std::fputs(kRunUsage, stdout);
+    return 0;
   }
-  return 0;
+  struct sigaction action = {};
+  action.sa_handler = on_interrupt;
+  sigaction(SIGINT, &action, nullptr);
+  sigaction(SIGTERM, &action, nullptr);
+
+  DaemonClient daemon(options.daemon, options.token);
+  const int attempts = options.until_pass ? options.attempts : 1;
+  Attempt last;
+  for (int n = 1; n <= attempts; ++n) {
+    last = attempt_once(daemon, options);
+    if (last.exit_code == 0) {
+      if (options.until_pass && !last.reply.contains("acceptance"))
+        std::fprintf(stderr,
+                     "magcal run: warning: no acceptance limits (none in magcald's config or "
+                     "--fit-body): --until-pass took the first fit\n");
+      break;
+    }
+    if (n < attempts && !options.quiet)
+      std::fprintf(stderr, "magcal run: attempt %d of %d did not pass; turn the unit again\n", n,
+                   attempts);
+  }
+  if (options.until_pass && !options.quiet && last.exit_code != 0)
+    std::fprintf(stderr, "magcal run: no pass in %d attempts\n", attempts);
+  std::fputs((last.reply.dump(2) + "\n").c_str(), stdout);
+  return last.exit_code;
 }
 
 }  // namespace
