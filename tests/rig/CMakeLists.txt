@@ -18,3 +18,10 @@ add_executable(rig_device_identity_test device_identity_test.cpp)
 target_link_libraries(rig_device_identity_test PRIVATE magcald_core magcal_test_support
   GTest::gtest_main magcal_warnings)
 gtest_discover_tests(rig_device_identity_test)
+
+add_executable(rig_fleet_e2e_test rig_fleet_e2e_test.cpp)
+target_link_libraries(rig_fleet_e2e_test PRIVATE magcal_test_support GTest::gtest_main
+  magcal_warnings)
+target_compile_definitions(rig_fleet_e2e_test PRIVATE MAGCAL_PATH="$<TARGET_FILE:magcal>")
+add_dependencies(rig_fleet_e2e_test magcal)
+gtest_discover_tests(rig_fleet_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 300)

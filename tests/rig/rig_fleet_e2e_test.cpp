@@ -1,0 +1,419 @@
+// A fleet of rigs end to end, through the real magcald (its built-in simulated bridge, or a pty)
+// and the real `magcal`: a collector polling GET /results, verifying a named session (also one
+// only on disk, after a restart), the bridge, chip and session in the session object and in
+// every export, the prior of POST /fit, and `magcal run --until-pass`.
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "daemon_harness.hpp"
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using magcal::testing::DaemonConfig;
+using magcal::testing::DaemonProcess;
+using magcal::testing::PtyPair;
+using magcal::testing::TempDir;
+using magcal::testing::wait_until;
+using nlohmann::json;
+
+namespace {
+
+// The limits of rig_e2e_test: wide for a healthy rotation of the simulator, far from a cap's.
+constexpr const char* kRigLimits =
+    "[acceptance]\n"
+    "radius_std_max = 0.04\n"
+    "center_max = 0.05\n"
+    "radius_min = 0.95\n"
+    "radius_max = 1.05\n"
+    "coverage_min = 0.6\n"
+    "verdicts = good|marginal\n";
+
+// Another unit for the simulator: the thesis's K_m with the hard iron 60 counts off on x.
+constexpr const char* kOtherUnit =
+    R"({"K": [[4.08e-3, 2.54e-5, 5.36e-4], [0, 4.04e-3, -1.13e-4], [0, 0, 4.77e-3]],)"
+    R"( "b": [-3.16, -209.61, -38.62]})";
+
+std::string slurp(const fs::path& path) {
+  std::ifstream in(path);
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+void write_file(const fs::path& path, const std::string& text) {
+  std::ofstream(path) << text;
+}
+
+struct RunResult {
+  int exit_code = -1;
+  std::string out;
+  std::string err;
+};
+
+// Runs a program (no shell) with stdout and stderr into files in `scratch`; kills it after 150 s.
+RunResult run(const std::vector<std::string>& args, const fs::path& scratch) {
+  const fs::path out = scratch / "stdout", err = scratch / "stderr";
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int o = open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    const int e = open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    dup2(o, 1);
+    dup2(e, 2);
+    std::vector<char*> argv;
+    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    execv(argv[0], argv.data());
+    _exit(127);
+  }
+  int status = 0;
+  const bool done = wait_until([&] { return waitpid(pid, &status, WNOHANG) == pid; }, 150s);
+  if (!done) {
+    kill(pid, SIGKILL);
+    waitpid(pid, &status, 0);
+  }
+  return {done && WIFEXITED(status) ? WEXITSTATUS(status) : -1, slurp(out), slurp(err)};
+}
+
+class Fleet : public ::testing::Test {
+ protected:
+  void SetUp() override { write_file(config(), kRigLimits); }
+  fs::path config() const { return dir_.path() / "magcald.conf"; }
+  fs::path state() const { return dir_.path() / "state"; }
+
+  // A daemon on `device` over the test's state dir (kept across restarts), or over a fresh one.
+  std::unique_ptr<DaemonProcess> daemon(const std::string& device, bool own_state = false) {
+    DaemonConfig c;
+    c.args = {"--device", device, "--config", config().string()};
+    if (!own_state) {
+      fs::create_directories(state());
+      c.state_dir = state();
+    }
+    auto d = std::make_unique<DaemonProcess>(c);
+    d->start();
+    EXPECT_TRUE(d->wait_healthy()) << d->log_text();
+    return d;
+  }
+
+  // A session of `samples` samples (with `label`), waited for until it has stopped by itself.
+  static std::string collect(DaemonProcess& d, int samples, const std::string& label = "") {
+    json body = {{"max_samples", samples}};
+    if (!label.empty()) body["label"] = label;
+    const auto started = d.post("/start", body.dump());
+    EXPECT_EQ(started.status, 201) << started.body;
+    EXPECT_TRUE(wait_until([&] { return d.status().value("state", "") == "stopped"; }, 90s))
+        << d.log_text();
+    return started.json().value("id", std::string());
+  }
+
+  std::vector<std::string> run_args(const DaemonProcess& d, std::vector<std::string> extra) const {
+    std::vector<std::string> args = {MAGCAL_PATH, "run", "--daemon",
+                                     "http://127.0.0.1:" + std::to_string(d.port())};
+    args.insert(args.end(), extra.begin(), extra.end());
+    return args;
+  }
+
+  TempDir dir_{"magcal-fleet"};
+};
+
+std::vector<std::string> failing_checks(const json& acceptance) {
+  std::vector<std::string> names;
+  for (const json& c : acceptance["checks"])
+    if (!c["pass"].get<bool>()) names.push_back(c["name"]);
+  return names;
+}
+
+bool has_issue(const json& result, const std::string& code) {
+  for (const json& issue : result["quality"]["issues"])
+    if (issue["code"] == code) return true;
+  return false;
+}
+
+}  // namespace
+
+TEST_F(Fleet, ACollectorPollingResultsSinceSeesEachResultOnceAcrossARestart) {
+  std::string first, second;
+  {
+    auto d = daemon("sim:rate=500,seed=41");
+    const json empty = d->get("/results").json();
+    EXPECT_EQ(empty["results"], json::array());
+    EXPECT_EQ(empty["next_since"], 0);
+    first = collect(*d, 1500, "unit A");
+    ASSERT_EQ(d->post("/fit").status, 200);
+    const json one = d->get("/results?since=0").json();
+    ASSERT_EQ(one["results"].size(), 1u) << one.dump(2);
+    const json& entry = one["results"][0];
+    EXPECT_EQ(entry["session_id"], first);
+    EXPECT_EQ(entry["result_seq"], 1);
+    EXPECT_TRUE(entry["acceptance_pass"]) << entry.dump(2);
+    EXPECT_TRUE(entry["verdict"].is_string());
+    EXPECT_EQ(entry["result"]["session_id"], first);
+    EXPECT_EQ(entry["result"]["label"], "unit A");
+    EXPECT_EQ(one["next_since"], 1);
+    EXPECT_FALSE(one["more"]);
+    // Nothing new since then.
+    EXPECT_EQ(d->get("/results?since=1").json()["results"], json::array());
+    second = collect(*d, 1500, "unit B");
+    ASSERT_EQ(d->post("/fit").status, 200);
+    const json two = d->get("/results?since=1").json();
+    ASSERT_EQ(two["results"].size(), 1u);
+    EXPECT_EQ(two["results"][0]["session_id"], second);
+    EXPECT_EQ(two["next_since"], 2);
+    // By time: everything after a past time, nothing after a future one.
+    EXPECT_EQ(d->get("/results?since=2000-01-01T00:00:00Z").json()["results"].size(), 2u);
+    EXPECT_EQ(d->get("/results?since=2999-01-01T00:00:00Z").json()["results"], json::array());
+    // A since that is neither is a 400 with the usual envelope.
+    for (const char* bad : {"abc", "-1", "2026-12-15", "1.5", ""}) {
+      const auto reply = d->get(std::string("/results?since=") + bad);
+      EXPECT_EQ(reply.status, 400) << bad;
+      EXPECT_EQ(reply.json()["error"]["code"], "BAD_REQUEST") << bad;
+    }
+  }
+  // After a restart the same results are listed, in order, and the count goes on from them.
+  auto d = daemon("sim:rate=500,seed=42");
+  const json all = d->get("/results?since=0").json();
+  ASSERT_EQ(all["results"].size(), 2u) << all.dump(2);
+  EXPECT_EQ(all["results"][0]["session_id"], first);
+  EXPECT_EQ(all["results"][1]["session_id"], second);
+  EXPECT_EQ(all["next_since"], 2);
+  collect(*d, 1500);
+  ASSERT_EQ(d->post("/fit").status, 200);
+  const json third = d->get("/results?since=2").json();
+  ASSERT_EQ(third["results"].size(), 1u);
+  EXPECT_EQ(third["results"][0]["result_seq"], 3);
+}
+
+TEST_F(Fleet, VerifyANamedSessionAppliesTheCalibrationToThatSessionsSamples) {
+  std::string calibrated, rotation, current;
+  double rms_before = 0;
+  {
+    auto d = daemon("sim:rate=500,seed=43");
+    calibrated = collect(*d, 2000);
+    ASSERT_EQ(d->post("/fit").status, 200);
+    rotation = collect(*d, 2000);
+    current = collect(*d, 300);  // the current session is another, shorter one
+    const auto v =
+        d->post("/verify", json{{"calibration", calibrated}, {"session", rotation}}.dump());
+    ASSERT_EQ(v.status, 200) << v.body;
+    EXPECT_EQ(v.json()["session_id"], rotation);
+    EXPECT_EQ(v.json()["samples"]["total"], 2000);
+    EXPECT_TRUE(v.json()["acceptance"]["pass"]) << v.json().dump(2);
+    rms_before = v.json()["residuals"]["rms"].get<double>();
+    // Stored with the verified session, not the current one.
+    EXPECT_TRUE(fs::exists(state() / "sessions" / rotation / "verification.json"));
+    EXPECT_FALSE(fs::exists(state() / "sessions" / current / "verification.json"));
+    // Without "session": the current one.
+    const auto plain = d->post("/verify", json{{"calibration", calibrated}}.dump());
+    ASSERT_EQ(plain.status, 200) << plain.body;
+    EXPECT_EQ(plain.json()["session_id"], current);
+    EXPECT_EQ(plain.json()["samples"]["total"], 300);
+    // Bad requests.
+    const auto unknown = d->post("/verify", R"({"calibration": "latest", "session": "nope"})");
+    EXPECT_EQ(unknown.status, 404);
+    EXPECT_EQ(unknown.json()["error"]["code"], "NO_SUCH_SESSION");
+    EXPECT_EQ(d->post("/verify", R"({"calibration": "latest", "session": 7})").status, 400);
+  }
+  // Restarted with another unit on the bridge: the old rotation is read back from its file and
+  // still passes with the first unit's calibration; the new unit's rotation fails with it.
+  const fs::path truth = dir_.path() / "other-unit.json";
+  write_file(truth, kOtherUnit);
+  auto d = daemon("sim:rate=500,seed=44,truth=" + truth.string());
+  const std::string other = collect(*d, 2000);
+  const auto again =
+      d->post("/verify", json{{"calibration", calibrated}, {"session", rotation}}.dump());
+  ASSERT_EQ(again.status, 200) << again.body;
+  EXPECT_EQ(again.json()["samples"]["total"], 2000);
+  EXPECT_TRUE(again.json()["acceptance"]["pass"]);
+  // The file holds the samples to its printed digits: the same residuals to ~1e-6 relative.
+  EXPECT_NEAR(again.json()["residuals"]["rms"].get<double>(), rms_before, 1e-6 * rms_before);
+  const auto wrong =
+      d->post("/verify", json{{"calibration", calibrated}, {"session", other}}.dump());
+  ASSERT_EQ(wrong.status, 200) << wrong.body;
+  EXPECT_FALSE(wrong.json()["acceptance"]["pass"]);
+  const auto failing = failing_checks(wrong.json()["acceptance"]);
+  EXPECT_NE(std::find(failing.begin(), failing.end(), "center_max"), failing.end())
+      << wrong.json()["acceptance"].dump(2);
+
+  // The same through `magcal verify --daemon`: exit 0 pass, 3 fail naming the check, 2 for an
+  // unknown session or a FILE given as well.
+  const std::string url = "http://127.0.0.1:" + std::to_string(d->port());
+  const auto pass = run(
+      {MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated, "--session", rotation},
+      dir_.path());
+  EXPECT_EQ(pass.exit_code, 0) << pass.err;
+  EXPECT_EQ(json::parse(pass.out)["session_id"], rotation);
+  const auto fail =
+      run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated, "--session", other},
+          dir_.path());
+  EXPECT_EQ(fail.exit_code, 3) << fail.err;
+  EXPECT_NE(fail.err.find("center_max"), std::string::npos) << fail.err;
+  // --accept overrides the daemon's limits: a wide centre limit lets the other unit pass.
+  const auto lenient =
+      run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated, "--session", other,
+           "--accept", "center_max=10,radius_std_max=10,radius_min=0,radius_max=10"},
+          dir_.path());
+  EXPECT_EQ(lenient.exit_code, 0) << lenient.err;
+  const auto unknown = run(
+      {MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated, "--session", "nope"},
+      dir_.path());
+  EXPECT_EQ(unknown.exit_code, 2);
+  EXPECT_NE(unknown.err.find("NO_SUCH_SESSION"), std::string::npos) << unknown.err;
+  EXPECT_EQ(run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated, "x.csv"},
+                dir_.path())
+                .exit_code,
+            2);
+}
+
+TEST_F(Fleet, TheSessionAndEveryExportNameTheSessionTheLabelTheChipAndTheBridge) {
+  auto d = daemon("sim:rate=500,seed=45");
+  // A label is anyone's text: a comment terminator and a newline in it must stay in the comment.
+  const std::string label = "unit */ 7\nint oops;";
+  const std::string id = collect(*d, 2000, label);
+  const json session = d->get("/sessions/" + id).json();
+  EXPECT_EQ(session["bridge"]["kind"], "sim") << session.dump(2);
+  EXPECT_EQ(session["chip"], "hmc5883l");
+  EXPECT_EQ(session["units"], "uT");
+  const auto fitted = d->post("/fit");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  EXPECT_EQ(fitted.json()["session_id"], id);
+  EXPECT_EQ(fitted.json()["bridge"], session["bridge"]);
+  for (const char* format : {"c", "ardupilot", "px4"}) {
+    const auto exported = d->get(std::string("/result?format=") + format);
+    ASSERT_EQ(exported.status, 200) << format << ": " << exported.body;
+    const std::string& text = exported.body;
+    EXPECT_NE(text.find("session: " + id + "\n"), std::string::npos) << text;
+    EXPECT_NE(text.find("chip: hmc5883l\n"), std::string::npos) << text;
+    EXPECT_NE(text.find("bridge: sim"), std::string::npos) << text;
+    EXPECT_NE(text.find("label: unit * / 7?int oops;\n"), std::string::npos) << text;
+    EXPECT_EQ(text.find("\nint oops;"), std::string::npos) << text;
+  }
+  // The C export with that label is still one comment and two declarations: a C compiler
+  // (something we did not write) says so.
+  const fs::path c_file = dir_.path() / "calibration.c";
+  write_file(c_file, d->get("/result?format=c").body);
+  const auto cc = run({"/usr/bin/cc", "-std=c99", "-Wall", "-Werror", "-c", c_file.string(), "-o",
+                       (dir_.path() / "calibration.o").string()},
+                      dir_.path());
+  EXPECT_EQ(cc.exit_code, 0) << cc.err;
+  const auto symbols = run({"/usr/bin/nm", (dir_.path() / "calibration.o").string()}, dir_.path());
+  EXPECT_NE(symbols.out.find("mag_K"), std::string::npos) << symbols.out;
+  EXPECT_EQ(symbols.out.find("oops"), std::string::npos) << symbols.out;
+}
+
+TEST_F(Fleet, APtySessionSaysItsBridgeIsAPtyWithNoUsbIdentity) {
+  PtyPair pty;
+  auto d = daemon(pty.slave_path());
+  const auto started = d->post("/start", R"({"max_samples": 10})");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const json bridge = started.json()["bridge"];
+  EXPECT_EQ(bridge["kind"], "pty") << bridge.dump(2);
+  EXPECT_EQ(bridge["path"], pty.slave_path());
+  EXPECT_TRUE(bridge["usb"].is_null());
+  EXPECT_TRUE(bridge["note"].is_string());
+  // Kept in session.json: the same after the daemon's reply is read back from the list.
+  const json listed = d->get("/sessions").json()["sessions"][0];
+  EXPECT_EQ(listed["bridge"], bridge);
+}
+
+TEST_F(Fleet, FitWithAPriorKeepsTheEarlierShapeAndReportsAPriorThatNoLongerFits) {
+  std::string full, cap;
+  json full_result;
+  {
+    auto d = daemon("sim:rate=500,seed=46");
+    full = collect(*d, 3000);
+    const auto fitted = d->post("/fit");
+    ASSERT_EQ(fitted.status, 200);
+    full_result = fitted.json();
+  }
+  {
+    // The same unit turned through a 40-degree cap only: the prior gives its b back.
+    auto d = daemon("sim:rate=500,seed=47,cap=40");
+    cap = collect(*d, 3000);
+    const auto checked = d->post("/fit", json{{"prior", full}}.dump());
+    ASSERT_EQ(checked.status, 200) << checked.body;
+    const json r = checked.json();
+    EXPECT_EQ(r["prior"]["session_id"], full);
+    EXPECT_FALSE(has_issue(r, "PRIOR_MISMATCH")) << r["quality"].dump(2);
+    for (std::size_t i = 0; i < 3; ++i) {
+      const double db =
+          r["calibration"]["b"][i].get<double>() - full_result["calibration"]["b"][i].get<double>();
+      // 5 of the b stddevs the re-check reports, each of which is honest (fit_prior_test).
+      EXPECT_LT(std::abs(db), 5 * r["calibration"]["b_stddev"][i].get<double>() + 1e-9)
+          << "axis " << i << "\n"
+          << r["calibration"].dump(2);
+    }
+    EXPECT_EQ(d->post("/fit", json{{"prior", "latest"}}.dump()).status, 200);
+    // Bad priors: not a string 400, unknown 404, another unit's fit 422.
+    EXPECT_EQ(d->post("/fit", R"({"prior": 3})").status, 400);
+    const auto unknown = d->post("/fit", R"({"prior": "nope"})");
+    EXPECT_EQ(unknown.status, 404);
+    EXPECT_EQ(unknown.json()["error"]["code"], "NO_RESULT");
+    const auto units = d->post("/fit", json{{"prior", full}, {"units", "gauss"}}.dump());
+    EXPECT_EQ(units.status, 422) << units.body;
+    EXPECT_EQ(units.json()["error"]["code"], "PRIOR_UNITS");
+  }
+  // Another unit (a different soft iron) on the bridge: the prior no longer fits, said so.
+  const fs::path truth = dir_.path() / "soft.json";
+  // The simulator's unit with 15 % more sensitivity along y and a 5 % shear (the change
+  // fit_prior_test detects): a magnetised part moved next to the sensor.
+  write_file(truth, R"({"K": [[4.08e-3, 2.274e-4, 5.3035e-4], [0, 4.646e-3, -1.2995e-4],)"
+                    R"( [0, 0, 4.77e-3]], "b": [-63.16, -209.61, -38.62]})");
+  {
+    auto d = daemon("sim:rate=500,seed=48,cap=60,truth=" + truth.string());
+    collect(*d, 3000);
+    const auto mismatch = d->post("/fit", json{{"prior", full}}.dump());
+    ASSERT_EQ(mismatch.status, 200) << mismatch.body;
+    EXPECT_TRUE(has_issue(mismatch.json(), "PRIOR_MISMATCH")) << mismatch.json()["quality"].dump(2);
+    EXPECT_EQ(mismatch.json()["quality"]["verdict"], "poor");
+  }
+  // A damaged result in the state dir is refused as a prior, with the reason.
+  const fs::path file = state() / "sessions" / full / "result.json";
+  json stored = json::parse(slurp(file));
+  stored["result"]["calibration"]["K"] = "three rows";
+  write_file(file, stored.dump());
+  auto d = daemon("sim:rate=500,seed=49");
+  collect(*d, 500);
+  const auto bad = d->post("/fit", json{{"prior", full}}.dump());
+  EXPECT_EQ(bad.status, 422) << bad.body;
+  EXPECT_EQ(bad.json()["error"]["code"], "BAD_PRIOR");
+  EXPECT_NE(bad.json()["error"]["message"].get<std::string>().find("calibration.K"),
+            std::string::npos);
+}
+
+TEST_F(Fleet, RunUntilPassStopsAtTheFirstPass) {
+  auto d = daemon("sim:rate=500,seed=51");
+  const auto r = run(run_args(*d, {"--until-pass", "--attempts", "3", "--until-coverage", "0.8",
+                                   "--timeout", "60", "--quiet"}),
+                     dir_.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_TRUE(json::parse(r.out)["acceptance"]["pass"]);
+  EXPECT_EQ(d->get("/sessions").json()["sessions"].size(), 1u);
+}
+
+TEST_F(Fleet, RunUntilPassGivesUpAfterItsAttemptsWithTheLastFailure) {
+  auto d = daemon("sim:rate=500,seed=52,cap=35");
+  const auto r = run(run_args(*d, {"--until-pass", "--attempts", "2", "--until-coverage", "0.9",
+                                   "--timeout", "3"}),
+                     dir_.path());
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("attempt 1 of 2 did not pass"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("no pass in 2 attempts"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("coverage_min"), std::string::npos) << r.err;
+  EXPECT_FALSE(json::parse(r.out)["acceptance"]["pass"]);
+  EXPECT_EQ(d->get("/sessions").json()["sessions"].size(), 2u);
+  // Too few samples every time: exit 1 after the attempts, the refusal printed.
+  auto slow = daemon("sim:rate=2,seed=53", true);
+  const auto refused =
+      run(run_args(*slow, {"--until-pass", "--attempts", "2", "--timeout", "0.5", "--quiet"}),
+          dir_.path());
+  EXPECT_EQ(refused.exit_code, 1) << refused.err;
+  EXPECT_TRUE(json::parse(refused.out)["error"]["code"].is_string());
+  EXPECT_EQ(run(run_args(*d, {"--until-pass", "--attempts", "0"}), dir_.path()).exit_code, 2);
+  EXPECT_EQ(run(run_args(*d, {"--until-pass", "--attempts", "1.5"}), dir_.path()).exit_code, 2);
+}
