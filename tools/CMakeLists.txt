@@ -4,16 +4,31 @@
 #   magcal verify  (tools/verify_command.cpp)  a stored calibration judged on new samples
 #   magcal run     (tools/run_command.cpp)     the rig client of magcald (cpp-httplib's client)
 #   magcal-sim     (tools/magcal_sim.cpp)      play a bridge with a magnetometer inside
+# `magcal run` and `magcal verify --daemon` run in magcal-client, the only tool linking
+# cpp-httplib (Debian's brings OpenSSL and brotli, whose loading every `magcal fit` would pay;
+# tools/client_exec.cpp). It is installed in libexec, magcal finds it there or next to itself.
+include(GNUInstallDirs)
+set(MAGCAL_CLIENT_DIR "${CMAKE_INSTALL_FULL_LIBEXECDIR}/magcal")
+file(RELATIVE_PATH MAGCAL_CLIENT_FROM_BINDIR "${CMAKE_INSTALL_FULL_BINDIR}" "${MAGCAL_CLIENT_DIR}")
+
 add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp verify_command.cpp
-  accept_option.cpp run_command.cpp daemon_client.cpp)
+  accept_option.cpp client_exec.cpp)
+target_link_libraries(magcal PRIVATE magcal_report magcal_fit magcal_protocol magcal_warnings)
+target_compile_definitions(magcal PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}"
+  MAGCAL_CLIENT_FROM_BINDIR="${MAGCAL_CLIENT_FROM_BINDIR}")
+
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MAGCAL_TOOLS_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
-target_link_libraries(magcal PRIVATE magcal_report magcal_fit magcal_protocol magcal_warnings
+add_executable(magcal-client client_main.cpp run_command.cpp verify_daemon_command.cpp
+  daemon_client.cpp accept_option.cpp)
+target_link_libraries(magcal-client PRIVATE magcal_report magcal_warnings
   PkgConfig::MAGCAL_TOOLS_HTTPLIB Threads::Threads)
-target_compile_definitions(magcal PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")
+# magcal runs it: building magcal builds it too.
+add_dependencies(magcal magcal-client)
 
 add_executable(magcal-sim magcal_sim.cpp)
 target_link_libraries(magcal-sim PRIVATE magcal_sim magcal_protocol magcal_warnings)
 target_compile_definitions(magcal-sim PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")
 
 install(TARGETS magcal magcal-sim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(TARGETS magcal-client RUNTIME DESTINATION "${CMAKE_INSTALL_LIBEXECDIR}/magcal")

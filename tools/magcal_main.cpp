@@ -29,9 +29,13 @@ int main(int argc, char** argv) {
   if (std::strcmp(command, "fit") == 0) return magcal::tools::run_fit_command(argc - 1, argv + 1);
   if (std::strcmp(command, "decode") == 0)
     return magcal::tools::run_decode_command(argc - 1, argv + 1);
-  if (std::strcmp(command, "run") == 0) return magcal::tools::run_run_command(argc - 1, argv + 1);
-  if (std::strcmp(command, "verify") == 0)
+  if (std::strcmp(command, "run") == 0) return magcal::tools::exec_client(argc - 1, argv + 1);
+  if (std::strcmp(command, "verify") == 0) {
+    for (int i = 2; i < argc; ++i)
+      if (std::strcmp(argv[i], "--daemon") == 0 || std::strncmp(argv[i], "--daemon=", 9) == 0)
+        return magcal::tools::exec_client(argc - 1, argv + 1);
     return magcal::tools::run_verify_command(argc - 1, argv + 1);
+  }
   if (std::strcmp(command, "--help") == 0 || std::strcmp(command, "-h") == 0) {
     print_usage(stdout);
     return 0;

@@ -1,6 +1,7 @@
 // `magcal verify --calibration RESULT.json [options] FILE|-`: applies a stored calibration,
 // unchanged, to the samples of a second rotation and prints the verification JSON. With
-// --daemon, magcald does it (POST /verify) on a session it holds.
+// --daemon, magcald does it (POST /verify) on a session it holds: magcal runs magcal-client for
+// that (verify_daemon_command.cpp).
 // Exit status: 0 verified (with --accept: passed), 1 the samples cannot verify anything,
 // 2 a usage or input error, 3 fails --accept.
 #include <cerrno>
@@ -15,7 +16,6 @@
 
 #include "accept_option.hpp"
 #include "commands.hpp"
-#include "daemon_client.hpp"
 #include "magcal/fit/verify.hpp"
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
@@ -57,9 +57,6 @@ struct VerifyOptions {
   std::optional<report::AcceptanceLimits> accept;
   report::SampleFileOptions file;
   std::string input;
-  std::optional<std::string> daemon;   // URL: magcald verifies
-  std::optional<std::string> session;  // with daemon: the session verified
-  std::optional<std::string> token;    // with daemon
   bool help = false;
 };
 
@@ -102,30 +99,14 @@ VerifyOptions parse_arguments(int argc, char** argv) {
       }
     } else if (arg == "--skip-bad") {
       options.file.skip_bad = true;
-    } else if (arg == "--daemon") {
-      options.daemon = value();
-    } else if (arg == "--session") {
-      options.session = value();
-    } else if (arg == "--token-file") {
-      try {
-        options.token = read_token_file(value());
-      } catch (const DaemonError& error) {
-        throw UsageError{error.what()};
-      }
+    } else if (arg == "--session" || arg == "--token-file") {
+      throw UsageError{arg + " needs --daemon"};
     } else {
       throw UsageError{"unknown option '" + arg + "'"};
     }
   }
   if (options.help) return options;
   if (options.calibration.empty()) throw UsageError{"--calibration RESULT.json is required"};
-  if (options.daemon) {
-    if (have_input) throw UsageError{"--daemon verifies a session of magcald, not a FILE"};
-    if (!options.file.columns.empty() || options.file.skip_bad)
-      throw UsageError{"--columns and --skip-bad are for a FILE, not --daemon"};
-    return options;
-  }
-  if (options.session || options.token)
-    throw UsageError{"--session and --token-file need --daemon"};
   if (!have_input) throw UsageError{"no input file (give a FILE, or - for stdin)"};
   return options;
 }
@@ -140,37 +121,12 @@ nlohmann::json read_result(const std::string& path) {
   return result;
 }
 
-// POST /verify on magcald; the daemon judges by its limits and --accept's.
-int verify_on_daemon(const VerifyOptions& options) {
-  nlohmann::json body = {{"calibration", options.calibration}};
-  if (options.session) body["session"] = *options.session;
-  if (options.accept) body["acceptance"] = report::acceptance_limits_json(*options.accept);
-  DaemonClient daemon(*options.daemon, options.token);
-  int status = 0;
-  const nlohmann::json reply = daemon.request_json("POST", "/verify", body, &status);
-  if (status == 422) {
-    std::fputs((reply.dump(2) + "\n").c_str(), stdout);
-    std::fprintf(stderr, "magcal verify: cannot verify: %s\n", error_text(reply).c_str());
-    return 1;
-  }
-  if (status != 200) throw UsageError{"POST /verify: " + error_text(reply)};
-  std::fputs((reply.dump(2) + "\n").c_str(), stdout);
-  if (!reply.contains("acceptance") || reply["acceptance"].value("pass", false)) return 0;
-  for (const nlohmann::json& check : reply["acceptance"]["checks"])
-    if (!check.value("pass", false))
-      std::fprintf(stderr, "magcal verify: acceptance failed: %s (value %s, limit %s)\n",
-                   check.value("name", "?").c_str(), check["value"].dump().c_str(),
-                   check["limit"].dump().c_str());
-  return 3;
-}
-
 int run(int argc, char** argv) {
   const VerifyOptions options = parse_arguments(argc, argv);
   if (options.help) {
     std::fputs(kVerifyUsage, stdout);
     return 0;
   }
-  if (options.daemon) return verify_on_daemon(options);
   const nlohmann::json stored = read_result(options.calibration);
   report::AppliedCalibration calibration;
   try {

@@ -13,6 +13,9 @@
 #include <system_error>
 #include <vector>
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
 #include <zlib.h>
 
 #include "magcal/report/report.hpp"
@@ -544,24 +547,43 @@ bool ends_with(const std::string& text, std::string_view suffix) {
          std::string_view(text).substr(text.size() - suffix.size()) == suffix;
 }
 
-// The whole file, read with one size query and large reads (no growing buffer).
-std::string read_plain(const std::string& path) {
-  const std::unique_ptr<std::FILE, int (*)(std::FILE*)> file(std::fopen(path.c_str(), "rb"),
-                                                             &std::fclose);
-  if (!file) throw SampleFileError(0, "cannot open '" + path + "': " + std::strerror(errno));
-  std::string text;
-  if (std::fseek(file.get(), 0, SEEK_END) == 0) {
-    const long size = std::ftell(file.get());
-    if (size > 0) text.reserve(static_cast<std::size_t>(size));
-    std::rewind(file.get());
+// A whole file's bytes, read straight into one uninitialised buffer of the file's size: a
+// string would be zero-filled first and stdio would copy every byte once more (perf of a 1e6-line
+// `magcal fit`: that copy and its page faults were 13 % of the process).
+struct FileBytes {
+  std::unique_ptr<char[]> bytes;
+  std::size_t size = 0;
+  std::string_view view() const { return {bytes.get(), size}; }
+};
+
+FileBytes read_plain(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) throw SampleFileError(0, "cannot open '" + path + "': " + std::strerror(errno));
+  struct Closer {
+    int fd;
+    ~Closer() { ::close(fd); }
+  } closer{fd};
+  struct stat info {};
+  std::size_t capacity = 1 << 16;  // a pipe or a tty: grown as it comes
+  if (::fstat(fd, &info) == 0 && S_ISREG(info.st_mode) && info.st_size > 0)
+    capacity = static_cast<std::size_t>(info.st_size) + 1;  // +1: sees the end in one read
+  FileBytes file{std::unique_ptr<char[]>(new char[capacity]), 0};
+  while (true) {
+    if (file.size == capacity) {  // grew while being read, or not a regular file
+      auto bigger = std::unique_ptr<char[]>(new char[capacity * 2]);
+      std::memcpy(bigger.get(), file.bytes.get(), file.size);
+      file.bytes = std::move(bigger);
+      capacity *= 2;
+    }
+    const ssize_t got = ::read(fd, file.bytes.get() + file.size, capacity - file.size);
+    if (got == 0) break;
+    if (got < 0) {
+      if (errno == EINTR) continue;
+      throw SampleFileError(0, "cannot read '" + path + "': " + std::strerror(errno));
+    }
+    file.size += static_cast<std::size_t>(got);
   }
-  char chunk[1 << 16];
-  std::size_t got = 0;
-  while ((got = std::fread(chunk, 1, sizeof chunk, file.get())) > 0) text.append(chunk, got);
-  if (std::ferror(file.get())) {
-    throw SampleFileError(0, "cannot read '" + path + "': " + std::strerror(errno));
-  }
-  return text;
+  return file;
 }
 
 std::string read_gzip(const std::string& path) {
@@ -587,7 +609,9 @@ std::string read_gzip(const std::string& path) {
 }  // namespace
 
 SampleFile read_sample_path(const std::string& path, const SampleFileOptions& options) {
-  return read_sample_text(ends_with(path, ".gz") ? read_gzip(path) : read_plain(path), options);
+  if (ends_with(path, ".gz")) return read_sample_text(read_gzip(path), options);
+  const FileBytes file = read_plain(path);
+  return read_sample_text(file.view(), options);
 }
 
 bool is_magnetometer_name(std::string_view name, int axis) {
