@@ -162,22 +162,19 @@ double median_in_place(std::vector<double>& values) {
   return *middle;
 }
 
-std::uint64_t splitmix64(std::uint64_t x) {
-  x += 0x9E3779B97F4A7C15ULL;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBULL;
-  return x ^ (x >> 31);
-}
-
-// The jackknife group of each sample: a seeded hash of its index, so groups are random but
-// reproducible.
+// The jackknife group of each sample: contiguous stretches of the input order (a block
+// jackknife). Real captures' errors are correlated in time — on 40-degree caps of the public
+// ck-explorer capture, thinning to every 4th sample left b's error unchanged while a jackknife
+// over hash-assigned groups doubled its stddev, and that stddev was 4-8x smaller than a
+// jackknife over stretches of time (bench/fit/cap_jackknife.py, fit/README.md "Prior"). Leaving
+// out a stretch takes its correlated error with it; for independent samples any fixed partition
+// serves alike. `seed` is kept for FitOptions::seed (nothing random here now).
 std::vector<std::uint32_t> group_of_samples(std::size_t count, std::size_t groups,
                                             std::uint64_t seed) {
+  (void)seed;
   std::vector<std::uint32_t> group(count, 0);
   if (groups <= 1) return group;
-  for (std::size_t i = 0; i < count; ++i) {
-    group[i] = static_cast<std::uint32_t>(splitmix64(seed ^ (i * 0xD1B54A32D192ED03ULL)) % groups);
-  }
+  for (std::size_t i = 0; i < count; ++i) group[i] = static_cast<std::uint32_t>(i * groups / count);
   return group;
 }
 

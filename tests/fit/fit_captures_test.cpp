@@ -1,6 +1,8 @@
 // Public captures (testdata/, see their SOURCE.txt) and a sensor turned about one axis only.
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "fit_test_support.hpp"
 #include "magcal/fit/fit.hpp"
 
@@ -63,6 +65,56 @@ TEST(WindVane, OneAxisRotationIsNeverGood) {
       }
     }
   }
+}
+
+}  // namespace
+}  // namespace magcal::fit
+
+namespace magcal::fit {
+namespace {
+
+// A real re-check: 40 deg caps of the ck-explorer capture (its own sensor, its own session)
+// against the whole capture's fit as the prior. The capture's errors are correlated in time;
+// with jackknife groups that ignored that, three of these caps said PRIOR_MISMATCH with b up to
+// 8.7 stddevs off (fit/README.md, "Prior"). The same sensor must agree with itself.
+TEST(Captures, CkExplorerCapsAgreeWithTheFullFitWithinTheirStddevs) {
+  const auto samples = testing::load_capture(kTestData + "/ck-explorer-accmag/acc_mag_log.csv", 3);
+  FitOptions options;
+  options.units = FitOptions::Units::gauss;
+  const auto full = fit_calibration(samples, options);
+  ASSERT_TRUE(full.ok());
+  const FitResult& f = *full.result;
+  Prior prior;
+  prior.K = f.K;
+  prior.K_stddev = f.K_stddev;
+  prior.target_field = f.target_field;
+  prior.noise_sigma = f.noise_sigma;
+  // Cap half-angle 40 deg; a cap needs this many samples to be a re-check worth judging.
+  const double cos_half = std::cos(40.0 * M_PI / 180.0);
+  constexpr std::size_t kMinCapSamples = 1500;
+  // 3 stddevs per axis: 12 comparisons of honest figures exceed it with ~3 % odds.
+  constexpr double kMaxAbsZ = 3.0;
+  int caps = 0;
+  const std::vector<Eigen::Vector3d> centres = {{1, 0, 0},  {-1, 0, 0}, {0, 1, 0},
+                                                {0, -1, 0}, {0, 0, 1},  {0, 0, -1}};
+  for (const Eigen::Vector3d& centre : centres) {
+    std::vector<Eigen::Vector3d> cap;  // in time order, as recorded
+    for (const auto& m : samples)
+      if ((f.K * (m - f.b)).normalized().dot(centre) >= cos_half) cap.push_back(m);
+    if (cap.size() < kMinCapSamples) continue;
+    ++caps;
+    const auto recheck = fit_with_prior(cap, prior, options);
+    ASSERT_TRUE(recheck.ok()) << recheck.refusal->message;
+    const FitResult& r = *recheck.result;
+    for (const auto& issue : r.issues)
+      EXPECT_NE(issue.code, IssueCode::prior_mismatch) << "cap " << centre.transpose();
+    for (Eigen::Index i = 0; i < 3; ++i)
+      EXPECT_LT(std::abs(r.b[i] - f.b[i]), kMaxAbsZ * r.b_stddev[i])
+          << "cap " << centre.transpose() << " axis " << i << ": " << cap.size() << " samples";
+  }
+  // The +x and +y caps hold 2006 and 3353 samples (the others 393-1210); under hash-assigned
+  // jackknife groups both said PRIOR_MISMATCH, with b 8.7 and 5.6 stddevs off.
+  EXPECT_EQ(caps, 2);
 }
 
 }  // namespace

@@ -187,8 +187,8 @@ TEST_F(FitCommand, ACorruptGzipFileIsAnInputError) {
 }
 
 // --prior end to end: the full capture's result JSON is read back as the prior and the re-check
-// of the same samples keeps its K shape. (Re-checking a small cap of this capture is not yet
-// consistent with the full fit within the reported stddevs, see fit/README.md, "Prior".)
+// of the same samples keeps its K shape. (Small caps of this capture against the same prior:
+// fit_captures_test.)
 TEST_F(FitCommand, APriorFromAResultJsonIsReadAndKeepsItsK) {
   const RunResult full = run({"--units", "gauss", kCkExplorer});
   ASSERT_EQ(full.exit_status, 0) << full.err;
