@@ -25,3 +25,7 @@ target_link_libraries(rig_fleet_e2e_test PRIVATE magcal_test_support GTest::gtes
 target_compile_definitions(rig_fleet_e2e_test PRIVATE MAGCAL_PATH="$<TARGET_FILE:magcal>")
 add_dependencies(rig_fleet_e2e_test magcal)
 gtest_discover_tests(rig_fleet_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 300)
+
+add_test(NAME Tools.MagcalFitLoadsNoHttpLibrary
+  COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:magcal>
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/check_needed_libraries.cmake)
