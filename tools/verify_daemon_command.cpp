@@ -25,6 +25,7 @@ struct DaemonVerifyOptions {
   std::optional<std::string> session;
   std::optional<std::string> token;
   std::optional<report::AcceptanceLimits> accept;
+  bool help = false;
 };
 
 DaemonVerifyOptions parse_arguments(int argc, char** argv) {
@@ -41,7 +42,9 @@ DaemonVerifyOptions parse_arguments(int argc, char** argv) {
       if (i + 1 >= argc) throw UsageError{arg + " needs a value"};
       return argv[++i];
     };
-    if (arg == "--daemon") {
+    if (arg == "-h" || arg == "--help") {
+      options.help = true;
+    } else if (arg == "--daemon") {
       options.daemon = value();
     } else if (arg == "--calibration") {
       options.calibration = value();
@@ -66,6 +69,7 @@ DaemonVerifyOptions parse_arguments(int argc, char** argv) {
                        "' with --daemon (see magcal verify --help without --daemon)"};
     }
   }
+  if (options.help) return options;
   if (options.calibration.empty())
     throw UsageError{"--calibration ID|latest is required (the session whose fit is applied)"};
   return options;
@@ -73,6 +77,15 @@ DaemonVerifyOptions parse_arguments(int argc, char** argv) {
 
 int run(int argc, char** argv) {
   const DaemonVerifyOptions options = parse_arguments(argc, argv);
+  if (options.help) {
+    std::fputs(
+        "usage: magcal verify --daemon URL --calibration ID|latest [--session ID]\n"
+        "                     [--token-file F] [--accept FILE|k=v,...]\n"
+        "magcald applies the fit of session ID (or its newest) to the samples of --session\n"
+        "(default: its current session). `magcal verify --help` has the whole text.\n",
+        stdout);
+    return 0;
+  }
   nlohmann::json body = {{"calibration", options.calibration}};
   if (options.session) body["session"] = *options.session;
   if (options.accept) body["acceptance"] = report::acceptance_limits_json(*options.accept);
