@@ -1,14 +1,8 @@
 #include "session_store.hpp"
 
-#include <sys/stat.h>
-
 #include <algorithm>
-#include <cmath>
-#include <deque>
-#include <tuple>
 
 #include "log.hpp"
-#include "magcal/fit/fit.hpp"
 #include "storage.hpp"
 #include "utc_time.hpp"
 
@@ -23,73 +17,11 @@ namespace {
 // Unwritten sample bytes kept for a broken disk before giving up on the file (~2 M samples).
 constexpr std::size_t kMaxPendingBytes = 64u << 20;
 
-std::optional<SystemClock::time_point> parse_iso8601(const std::string& text) {
-  struct tm parts {};
-  int year = 0, month = 0, day = 0, hour = 0, minute = 0, second = 0;
-  char zulu = 0;
-  if (std::sscanf(text.c_str(), "%4d-%2d-%2dT%2d:%2d:%2d%c", &year, &month, &day, &hour, &minute,
-                  &second, &zulu) != 7 ||
-      zulu != 'Z')
-    return std::nullopt;
-  parts.tm_year = year - 1900;
-  parts.tm_mon = month - 1;
-  parts.tm_mday = day;
-  parts.tm_hour = hour;
-  parts.tm_min = minute;
-  parts.tm_sec = second;
-  return SystemClock::from_time_t(timegm(&parts));
-}
-
-// Session ids are "YYYYMMDD-HHMMSS-N" (UTC start time, then a counter that only grows). The
-// counter only keeps ids unique; sessions are ordered by their recorded start time.
-// A number at or above this is not taken for the counter (a planted or hand-made directory
-// name must not push it to wrap); a real rig never starts a trillion sessions.
-constexpr std::uint64_t kCounterCeiling = 1'000'000'000'000;
-
-std::optional<std::uint64_t> session_number(const std::string& id) {
-  const auto dash = id.rfind('-');
-  if (dash == std::string::npos || dash + 1 >= id.size() || id.size() > 64) return std::nullopt;
-  std::uint64_t number = 0;
-  for (std::size_t i = dash + 1; i < id.size(); ++i) {
-    if (id[i] < '0' || id[i] > '9') return std::nullopt;
-    const auto digit = static_cast<std::uint64_t>(id[i] - '0');
-    if (number > (UINT64_MAX - digit) / 10) return std::nullopt;  // would wrap: not an id of ours
-    number = number * 10 + digit;
-  }
-  return number;
-}
-
-std::optional<SystemClock::time_point> time_of_session_id(const std::string& id) {
-  int year = 0, month = 0, day = 0, hour = 0, minute = 0, second = 0;
-  if (std::sscanf(id.c_str(), "%4d%2d%2d-%2d%2d%2d", &year, &month, &day, &hour, &minute,
-                  &second) != 6)
-    return std::nullopt;
-  char text[32];
-  std::snprintf(text, sizeof text, "%04d-%02d-%02dT%02d:%02d:%02dZ", year, month, day, hour, minute,
-                second);
-  return parse_iso8601(text);
-}
-
-std::optional<SystemClock::time_point> modification_time(const fs::path& path) {
-  struct stat info {};
-  if (::stat(path.c_str(), &info) != 0) return std::nullopt;
-  return SystemClock::from_time_t(info.st_mtime);
-}
-
-// A file of session `id` in the state dir, opened without following symlinks below the root.
-storage::StatePath session_file_path(const fs::path& state_dir, const std::string& id,
-                                     const std::string& name) {
-  return {state_dir, fs::path("sessions") / id / name};
-}
-
-double seconds_between(SystemClock::time_point from, SystemClock::time_point to) {
-  return std::chrono::duration<double>(to - from).count();
-}
-
 }  // namespace
 
 struct SessionStore::Stored : Session {
-  fs::path directory;
+  Stored() = default;
+  explicit Stored(Session&& loaded) : Session(std::move(loaded)) {}
   // Under mutex_:
   std::string pending;              // sample lines not yet handed to the writer
   std::uint64_t version = 0;        // bumped by every change session.json shows
@@ -104,9 +36,6 @@ struct SessionStore::Stored : Session {
 SessionStore::SessionStore(fs::path state_dir, std::uint64_t default_max_samples)
     : state_dir_(std::move(state_dir)), default_max_samples_(default_max_samples) {}
 
-storage::StatePath SessionStore::in_state_dir(const Stored& s, const std::string& name) const {
-  return session_file_path(state_dir_, s.id, name);
-}
 SessionStore::~SessionStore() = default;
 
 SessionStore::Stored* SessionStore::current_locked() {
@@ -127,7 +56,7 @@ void SessionStore::storage_failed_locked(const std::string& message) {
 }
 
 void SessionStore::storage_succeeded_locked() {
-  if (!storage_ok_) log::notice("storage: writing to " + state_dir_.string() + " again");
+  if (!storage_ok_) log::notice("storage: writing to " + state_dir_.root().string() + " again");
   storage_ok_ = true;
   storage_error_.reset();
 }
@@ -189,20 +118,20 @@ void SessionStore::sync() {
     Stored& s = *job.session;
     bool directory_ok = true;
     if (job.session_file || job.result_file) {
-      if (auto error = storage::make_directory(in_state_dir(s, ""))) {
+      if (auto error = storage::make_directory(state_dir_.session_directory(s.id))) {
         errors.push_back(*error);
         directory_ok = false;
       }
     }
     if (directory_ok && job.session_file) {
-      if (auto error =
-              storage::write_file_atomic(in_state_dir(s, "session.json"), *job.session_file))
+      if (auto error = storage::write_file_atomic(
+              state_dir_.session_file(s.id, StateDir::kSessionFile), *job.session_file))
         errors.push_back(*error);
       else
         job.session_saved = true;
     }
     if (job.open_files && job.session_saved) {
-      if (auto error = s.log.open(in_state_dir(s, "samples.csv")))
+      if (auto error = s.log.open(state_dir_.session_file(s.id, StateDir::kSamplesFile)))
         errors.push_back(*error);
       else
         s.files_ready = true;
@@ -214,12 +143,11 @@ void SessionStore::sync() {
     if (directory_ok && job.result_file) {
       const std::string text = job.result_file->dump(2) + "\n";
       std::optional<std::string> error =
-          storage::write_file_atomic(in_state_dir(s, "result.json"), text);
+          storage::write_file_atomic(state_dir_.session_file(s.id, StateDir::kResultFile), text);
       if (!error && job.latest) {
         json latest = *job.result_file;
         latest["session_id"] = s.id;
-        error =
-            storage::write_file_atomic({state_dir_, "latest_result.json"}, latest.dump(2) + "\n");
+        error = storage::write_file_atomic(state_dir_.latest_result_file(), latest.dump(2) + "\n");
       }
       if (error)
         errors.push_back(*error);
@@ -348,7 +276,6 @@ std::optional<json> SessionStore::start_locked(const StartRequest& request) {
   s->duration_s = request.duration_s;
   s->auto_stop_coverage = request.auto_stop_coverage;
   s->collecting = true;
-  s->directory = state_dir_ / "sessions" / s->id;
   changed_locked(*s);
   log::info("session " + s->id + " started" + (s->label ? " (" + *s->label + ")" : ""));
   sessions_.push_back(std::move(s));
@@ -418,8 +345,8 @@ bool SessionStore::store_verification(const std::string& session_id, const json&
     std::lock_guard lock(mutex_);
     const Stored* s = find_locked(session_id);
     if (s == nullptr) return false;
-    directory = in_state_dir(*s, "");
-    file = in_state_dir(*s, "verification.json");
+    directory = state_dir_.session_directory(s->id);
+    file = state_dir_.session_file(s->id, StateDir::kVerificationFile);
   }
   // Written outside the lock, like sync()'s files: a slow disk never holds up collection.
   const json content = {{"verified_at", utc_iso8601(SystemClock::now())},
@@ -506,7 +433,7 @@ json SessionStore::storage_json() {
 
 json SessionStore::storage_json_locked() const {
   return {{"ok", storage_ok_},
-          {"state_dir", state_dir_.string()},
+          {"state_dir", state_dir_.root().string()},
           {"error", storage_error_ ? json(*storage_error_) : json(nullptr)},
           {"set_aside", set_aside_},
           {"torn_lines_dropped", torn_lines_dropped_}};
@@ -528,226 +455,23 @@ StoreFigures SessionStore::figures() {
   return figures;
 }
 
-// ---------------------------------------------------------------- loading
-
-namespace {
-
-template <class T>
-std::optional<T> optional_field(const json& object, const char* key) {
-  const auto it = object.find(key);
-  if (it == object.end() || it->is_null()) return std::nullopt;
-  if constexpr (std::is_same_v<T, std::string>) {
-    if (!it->is_string()) return std::nullopt;
-  } else if constexpr (std::is_same_v<T, std::uint64_t>) {
-    if (!it->is_number_unsigned()) return std::nullopt;
-  } else {
-    if (!it->is_number() || !std::isfinite(it->template get<double>())) return std::nullopt;
-  }
-  return it->get<T>();
-}
-
-// The string at `key`, or "" when absent or not a string (files on disk are untrusted).
-std::string string_field(const json& object, const char* key) {
-  if (!object.is_object()) return {};
-  const auto it = object.find(key);
-  return it != object.end() && it->is_string() ? it->get<std::string>() : std::string();
-}
-
-}  // namespace
-
-void SessionStore::load_session_locked(const fs::path& directory) {
-  const std::string id = directory.filename().string();
-  const auto number = session_number(id);
-  const auto id_time = time_of_session_id(id);
-  if (!number || !id_time) {
-    log::warning("state dir: ignoring " + directory.string() + " (not a session directory)");
-    return;
-  }
-  auto s = std::make_unique<Stored>();
-  s->id = id;
-  s->number = *number;
-  s->directory = directory;
-  s->started_at = *id_time;
-  bool needs_recovery = false;  // the session was collecting, or its session.json is unusable
-
-  const fs::path session_file = directory / "session.json";
-  const auto text = storage::read_small_file(session_file);
-  const json saved = text ? json::parse(*text, nullptr, false) : json();
-  const bool valid = saved.is_object() && string_field(saved, "id") == id &&
-                     saved.contains("state") && saved["state"].is_string();
-  if (!valid) {
-    if (text) {
-      const auto moved = storage::set_aside(session_file);
-      log::warning("state dir: " + session_file.string() + " is damaged; set aside as " +
-                   (moved ? moved->string() : std::string("(rename failed)")) +
-                   ", the session is rebuilt from its samples");
-      set_aside_.push_back(moved ? moved->string() : session_file.string());
-    } else {
-      log::warning("state dir: " + session_file.string() +
-                   " is missing; the session is rebuilt from its samples");
-    }
-    needs_recovery = true;
-  } else {
-    s->label = optional_field<std::string>(saved, "label");
-    if (const auto started = optional_field<std::string>(saved, "started_at"))
-      if (const auto when = parse_iso8601(*started)) s->started_at = *when;
-    if (const auto stopped = optional_field<std::string>(saved, "stopped_at"))
-      s->stopped_at = parse_iso8601(*stopped);
-    s->stop_reason = optional_field<std::string>(saved, "stop_reason");
-    s->max_samples = optional_field<std::uint64_t>(saved, "max_samples");
-    s->duration_s = optional_field<double>(saved, "duration_s");
-    s->auto_stop_coverage = optional_field<double>(saved, "auto_stop_coverage");
-    s->rate_hz = optional_field<double>(saved, "rate_hz").value_or(0);
-    s->sample_count = optional_field<std::uint64_t>(saved, "samples").value_or(0);
-    if (saved.contains("coverage") && saved["coverage"].is_object()) {
-      const std::string hit = string_field(saved["coverage"], "hit");
-      if (hit.size() == s->hit.size()) {
-        for (std::size_t i = 0; i < hit.size(); ++i) s->hit[i] = hit[i] == '1';
-        s->regions_hit = static_cast<int>(std::count(s->hit.begin(), s->hit.end(), true));
-      }
-    }
-    needs_recovery = saved["state"] != "stopped";
-  }
-  s->collecting = needs_recovery;  // sorted out in load() once we know which session is newest
-
-  const fs::path result_file = directory / "result.json";
-  if (const auto result_text = storage::read_small_file(result_file)) {
-    const json stored = json::parse(*result_text, nullptr, false);
-    if (stored.is_object() && stored.contains("result") && stored["result"].is_object() &&
-        stored.contains("result_seq") && stored["result_seq"].is_number_unsigned()) {
-      s->result = stored["result"];
-      s->result_seq = stored["result_seq"].get<std::uint64_t>();
-      s->fitted_at = string_field(stored, "fitted_at");
-      result_seq_ = std::max(result_seq_, s->result_seq);
-    } else {
-      const auto moved = storage::set_aside(result_file);
-      log::warning("state dir: " + result_file.string() + " is damaged; set aside as " +
-                   (moved ? moved->string() : std::string("(rename failed)")));
-      set_aside_.push_back(moved ? moved->string() : result_file.string());
-    }
-  }
-  if (s->number < kCounterCeiling)
-    next_session_number_ = std::max(next_session_number_, s->number + 1);
-  sessions_.push_back(std::move(s));
-}
-
 void SessionStore::load() {
+  StateDir::Loaded loaded = state_dir_.load();
   {
     std::lock_guard lock(mutex_);
-    load_locked();
+    for (auto& entry : loaded.sessions) {
+      auto s = std::make_unique<Stored>(std::move(entry.session));
+      if (entry.recovered) changed_locked(*s);  // sync() below rewrites its session.json
+      sessions_.push_back(std::move(s));
+    }
+    latest_ = std::move(loaded.latest);
+    result_seq_ = std::max(result_seq_, loaded.result_seq);
+    next_session_number_ = std::max(next_session_number_, loaded.next_session_number);
+    set_aside_ = std::move(loaded.set_aside);
+    torn_lines_dropped_ = loaded.torn_lines_dropped;
+    for (const auto& error : loaded.errors) storage_failed_locked(error);
   }
   sync();  // the recovered sessions' session.json
-}
-
-void SessionStore::load_locked() {
-  const fs::path sessions_dir = state_dir_ / "sessions";
-  if (auto error = storage::make_directory({state_dir_, "sessions"})) {
-    storage_failed_locked(*error);
-    return;
-  }
-  std::error_code error;
-  // error_code overloads throughout, increment included: a dir that turns unreadable mid-listing
-  // is an error to report, not an exception.
-  for (fs::directory_iterator it(sessions_dir, error), end; !error && it != end;
-       it.increment(error)) {
-    const std::string name = it->path().filename().string();
-    std::error_code type_error;
-    if (!it->is_directory(type_error) || name.find(".corrupt-") != std::string::npos) continue;
-    load_session_locked(it->path());
-  }
-  if (error) storage_failed_locked("cannot list " + sessions_dir.string() + ": " + error.message());
-  // Oldest first by the recorded start (the id's counter breaks ties within one second).
-  std::sort(sessions_.begin(), sessions_.end(), [](const auto& a, const auto& b) {
-    return std::tie(a->started_at, a->number) < std::tie(b->started_at, b->number);
-  });
-
-  for (std::size_t index = 0; index < sessions_.size(); ++index) {
-    Stored& s = *sessions_[index];
-    const bool newest = index + 1 == sessions_.size();
-    if (!newest && !s.collecting) continue;  // older stopped sessions: metadata is enough
-    const fs::path samples_file = s.directory / "samples.csv";
-    storage::LoadedSamples loaded = storage::read_samples_csv(samples_file);
-    std::error_code missing;
-    if (loaded.error &&
-        fs::symlink_status(samples_file, missing).type() != fs::file_type::not_found && !missing) {
-      // Unreadable (e.g. not a regular file): set it aside like any damaged file.
-      const auto moved = storage::set_aside(samples_file);
-      log::warning("state dir: " + *loaded.error + "; set aside as " +
-                   (moved ? moved->string() : std::string("(rename failed)")));
-      set_aside_.push_back(moved ? moved->string() : samples_file.string());
-    }
-    if (loaded.torn_lines > 0) {
-      torn_lines_dropped_ += loaded.torn_lines;
-      // Cut from the file too, or every restart would count it again.
-      if (auto cut_error =
-              storage::truncate_file(in_state_dir(s, "samples.csv"), loaded.complete_bytes))
-        storage_failed_locked(*cut_error);
-      log::notice("state dir: " + samples_file.string() +
-                  ": dropped an unterminated last line (the daemon was stopped mid-write)");
-    }
-    if (loaded.bad_lines > 0) {
-      // Keep what parses; the damaged original is set aside for a person to look at.
-      const auto moved = storage::set_aside(samples_file);
-      std::string rewritten = storage::kSamplesHeader;
-      for (const auto& sample : loaded.samples) storage::append_sample_line(rewritten, sample);
-      if (auto write_error = storage::write_file_atomic(in_state_dir(s, "samples.csv"), rewritten))
-        storage_failed_locked(*write_error);
-      log::warning("state dir: " + samples_file.string() + " had " +
-                   std::to_string(loaded.bad_lines) + " malformed lines; original set aside as " +
-                   (moved ? moved->string() : std::string("(rename failed)")));
-      set_aside_.push_back(moved ? moved->string() : samples_file.string());
-    }
-    s.sample_count = loaded.samples.size();
-    s.samples.assign(loaded.samples);
-    if (s.collecting) {
-      // It was collecting when the daemon died: what reached the disk is the session.
-      s.collecting = false;
-      s.stop_reason = "daemon_restart";
-      s.stopped_at = modification_time(samples_file).value_or(SystemClock::now());
-      if (*s.stopped_at < s.started_at) s.stopped_at = s.started_at;
-      const double seconds = seconds_between(s.started_at, *s.stopped_at);
-      s.rate_hz = seconds > 0 ? static_cast<double>(s.sample_count) / seconds : 0;
-      s.refresh_coverage();
-      changed_locked(s);
-      log::notice("session " + s.id +
-                  " was collecting when the daemon stopped; recovered as "
-                  "stopped (daemon_restart) with " +
-                  std::to_string(s.sample_count) + " samples");
-    } else {
-      s.refresh_coverage();
-    }
-    if (!newest) {
-      s.samples.clear();
-    }
-  }
-
-  // The latest result: latest_result.json, else the newest result of any session.
-  const fs::path latest_file = state_dir_ / "latest_result.json";
-  if (const auto text = storage::read_small_file(latest_file)) {
-    const json stored = json::parse(*text, nullptr, false);
-    if (stored.is_object() && stored.contains("result") && stored["result"].is_object() &&
-        stored.contains("result_seq") && stored["result_seq"].is_number_unsigned() &&
-        stored.contains("session_id") && stored["session_id"].is_string()) {
-      latest_ = LatestResult{stored["session_id"].get<std::string>(),
-                             string_field(stored, "fitted_at"), string_field(stored, "verdict"),
-                             stored["result_seq"].get<std::uint64_t>(), stored["result"]};
-      result_seq_ = std::max(result_seq_, latest_->result_seq);
-    } else {
-      const auto moved = storage::set_aside(latest_file);
-      log::warning("state dir: " + latest_file.string() + " is damaged; set aside as " +
-                   (moved ? moved->string() : std::string("(rename failed)")));
-      set_aside_.push_back(moved ? moved->string() : latest_file.string());
-    }
-  }
-  for (const auto& s : sessions_) {
-    if (s->result && (!latest_ || s->result_seq > latest_->result_seq)) {
-      latest_ = LatestResult{s->id, s->fitted_at, "", s->result_seq, *s->result};
-      if (s->result->contains("quality") && (*s->result)["quality"].is_object())
-        latest_->verdict = string_field((*s->result)["quality"], "verdict");
-    }
-  }
-  log::info("state dir " + state_dir_.string() + ": " + std::to_string(sessions_.size()) +
-            " sessions" + (latest_ ? ", latest result of " + latest_->session_id : ""));
 }
 
 }  // namespace magcal::daemon

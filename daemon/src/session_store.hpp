@@ -8,16 +8,9 @@
 //                 outside mutex_, then records the outcome under mutex_. Order: write_mutex_,
 //                 then mutex_; nothing takes write_mutex_ while holding mutex_.
 // Fits and sample copies run on chunk views outside both. What one session is and how its
-// limits, coverage and rate behave is Session (session.hpp, no files); the store adds the
-// writer's bookkeeping to it.
-//
-// State dir layout (--state-dir):
-//   sessions/<id>/session.json   the session object plus its limits (replaced atomically)
-//   sessions/<id>/samples.csv    "x,y,z" header, one sample a line, appended, fdatasync'd <= 0.5 s
-//   sessions/<id>/result.json    that session's latest fit {result_seq, fitted_at, result}
-//   sessions/<id>/verification.json  its latest verification (POST /verify) against a calibration
-//   latest_result.json           the newest fit of any session {session_id, ..., result}
-// Damaged files are renamed "<name>.corrupt-<time>", logged and listed in /status.
+// limits, coverage and rate behave is Session (session.hpp, no files); where the files are and
+// how they are read back and recovered is StateDir (state_dir.hpp); the store adds the writer's
+// bookkeeping to them.
 #pragma once
 
 #include <chrono>
@@ -37,6 +30,7 @@
 #include "magcal/protocol/decoder.hpp"
 #include "sample_chunks.hpp"
 #include "session.hpp"
+#include "state_dir.hpp"
 #include "storage.hpp"
 
 namespace magcal::daemon {
@@ -127,8 +121,6 @@ class SessionStore {
 
  private:
   struct Stored;
-  // `name` in the session's directory (name "" for the directory itself).
-  storage::StatePath in_state_dir(const Stored& session, const std::string& name) const;
   Stored* current_locked();
   Stored* find_locked(const std::string& id);
   void stop_locked(Stored& session, const std::string& reason);
@@ -138,7 +130,6 @@ class SessionStore {
   // Marks the session's session.json as out of date (sync() writes it).
   static void changed_locked(Stored& session);
   void tick_locked(Clock::time_point now);
-  void load_locked();
   std::optional<nlohmann::json> start_locked(const StartRequest& request);
   std::uint64_t store_result_locked(const std::string& session_id, const nlohmann::json& result,
                                     const std::string& verdict);
@@ -146,9 +137,8 @@ class SessionStore {
                           Clock::time_point now);
   void storage_failed_locked(const std::string& message);
   void storage_succeeded_locked();
-  void load_session_locked(const std::filesystem::path& directory);
 
-  const std::filesystem::path state_dir_;
+  const StateDir state_dir_;
   const std::uint64_t default_max_samples_;
   std::mutex write_mutex_;  // held by sync() while it writes; see the header comment
   std::mutex mutex_;
@@ -156,13 +146,6 @@ class SessionStore {
   std::uint64_t next_session_number_ = 1;
   std::uint64_t result_seq_ = 0;
   std::uint64_t samples_total_ = 0;
-  struct LatestResult {
-    std::string session_id;
-    std::string fitted_at;
-    std::string verdict;
-    std::uint64_t result_seq = 0;
-    nlohmann::json result;
-  };
   std::optional<LatestResult> latest_;
   // Results whose files could not be written yet (session id -> result.json content).
   std::map<std::string, nlohmann::json> unsaved_results_;

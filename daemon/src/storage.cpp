@@ -231,17 +231,6 @@ std::optional<std::string> SampleLog::open(const StatePath& path) {
   return std::nullopt;
 }
 
-std::optional<std::string> SampleLog::flush() {
-  if (fd_ < 0) return std::string("samples file is not open");
-  if (pending_.empty()) return std::nullopt;
-  std::size_t written = 0;
-  auto error = write_all(fd_, pending_.data(), pending_.size(), &written);
-  pending_.erase(0, written);  // a partial write is a contiguous prefix: keep only the rest
-  if (error) return "cannot write samples: " + *error;
-  if (datasync_fd(fd_) != 0) return errno_message("fdatasync samples", errno);
-  return std::nullopt;
-}
-
 std::optional<std::string> SampleLog::write_synced(const std::string& bytes, std::size_t& written) {
   written = 0;
   if (fd_ < 0) return std::string("samples file is not open");

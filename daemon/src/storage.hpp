@@ -1,5 +1,5 @@
 // File primitives of the state dir: atomic replacement of small files, an append-only sample
-// log flushed to disk in batches, a tolerant reader for it, and setting damaged files aside.
+// log, a tolerant reader for it, and setting damaged files aside.
 // Errors are values (a message), never exceptions: a full disk must not stop collection.
 //
 // Writes never follow a symlink inside the state dir: every file is opened relative to a
@@ -46,8 +46,9 @@ std::optional<std::filesystem::path> set_aside(const std::filesystem::path& path
 void append_sample_line(std::string& out, const Eigen::Vector3d& sample);
 inline constexpr const char* kSamplesHeader = "x,y,z\n";
 
-// Append-only samples.csv. Bytes not yet on disk stay pending and are retried, so a temporarily
-// full disk delays the file but never leaves a hole in it.
+// Append-only samples.csv: the fd only. The caller keeps the bytes not yet written (SessionStore
+// puts an unwritten rest back in front of what arrived since), so a temporarily full disk
+// delays the file but never leaves a hole in it.
 class SampleLog {
  public:
   SampleLog() = default;
@@ -58,19 +59,12 @@ class SampleLog {
   // Creates the file with its header (or appends to an existing one).
   std::optional<std::string> open(const StatePath& path);
   bool is_open() const { return fd_ >= 0; }
-  void append(const Eigen::Vector3d& sample) { append_sample_line(pending_, sample); }
-  // write() what is pending and fdatasync(); error message on failure (pending kept).
-  std::optional<std::string> flush();
-  void close();
-  std::size_t pending_bytes() const { return pending_.size(); }
-  // Drops what is pending (when it grew past what memory should hold for a broken disk).
-  void discard_pending() { pending_.clear(); }
   // write() `bytes` and fdatasync(); `written` says how many reached the file (a prefix).
   std::optional<std::string> write_synced(const std::string& bytes, std::size_t& written);
+  void close();
 
  private:
   int fd_ = -1;
-  std::string pending_;
 };
 
 struct LoadedSamples {

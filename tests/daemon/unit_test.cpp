@@ -13,6 +13,7 @@
 #include "sample_chunks.hpp"
 #include "session.hpp"
 #include "session_store.hpp"
+#include "state_dir.hpp"
 #include "storage.hpp"
 #include "utc_time.hpp"
 
@@ -136,8 +137,11 @@ TEST(Storage, SampleLinesRoundTripExactly) {
   ASSERT_FALSE(log.open(file));
   const std::vector<Eigen::Vector3d> samples = {
       {-63.16, -209.61, -38.62}, {0.1 + 0.2, 1e-300, -4096}, {1.0 / 3.0, 2.0 / 3.0, 12345678.9}};
-  for (const auto& s : samples) log.append(s);
-  ASSERT_FALSE(log.flush());
+  std::string lines;
+  for (const auto& s : samples) storage::append_sample_line(lines, s);
+  std::size_t written = 0;
+  ASSERT_FALSE(log.write_synced(lines, written));
+  EXPECT_EQ(written, lines.size());
   log.close();
   const auto loaded = storage::read_samples_csv(file);
   ASSERT_EQ(loaded.samples.size(), samples.size());
@@ -255,6 +259,56 @@ TEST(SessionStore, ReloadRecoversCollectingSessionAndSetsAsideDamage) {
   ASSERT_TRUE(next);
   EXPECT_EQ((*next)["id"].get<std::string>().substr((*next)["id"].get<std::string>().rfind('-')),
             "-2");
+}
+
+TEST(StateDir, LoadRecoversTheNewestCollectingSessionAndKeepsOnlyItsSamples) {
+  // Files written by hand, as a crash leaves them, read by StateDir alone (no store, no lock).
+  TempDir dir;
+  const fs::path older = dir.path / "sessions" / "20260101-100000-7";
+  const fs::path newest = dir.path / "sessions" / "20260101-110000-3";
+  fs::create_directories(older);
+  fs::create_directories(newest);
+  fs::create_directories(dir.path / "sessions" / "not-a-session");
+  write_text(older / "session.json",
+             R"({"id": "20260101-100000-7", "state": "stopped", "samples": 2,
+                 "started_at": "2026-01-01T10:00:00Z", "stop_reason": "requested"})");
+  write_text(older / "samples.csv", "x,y,z\n1,2,3\n4,5,6\n");
+  write_text(newest / "session.json",
+             R"({"id": "20260101-110000-3", "state": "collecting", "label": "rig 3"})");
+  // Two good lines, a malformed one and a torn last line.
+  write_text(newest / "samples.csv", "x,y,z\n1,2,3\nnot,a,line\n4,5,6\n7,8");
+
+  const StateDir state_dir(dir.path);
+  const StateDir::Loaded loaded = state_dir.load();
+  EXPECT_TRUE(loaded.errors.empty());
+  ASSERT_EQ(loaded.sessions.size(), 2u);  // the odd directory is ignored
+  const auto& first = loaded.sessions[0];
+  EXPECT_EQ(first.session.id, "20260101-100000-7");
+  EXPECT_FALSE(first.recovered);
+  EXPECT_EQ(first.session.sample_count, 2u);
+  EXPECT_EQ(first.session.samples.size(), 0u);  // an older stopped session stays on disk
+  const auto& last = loaded.sessions[1];
+  EXPECT_EQ(last.session.id, "20260101-110000-3");
+  EXPECT_TRUE(last.recovered);
+  EXPECT_FALSE(last.session.collecting);
+  EXPECT_EQ(last.session.stop_reason, "daemon_restart");
+  EXPECT_EQ(last.session.label, "rig 3");
+  EXPECT_EQ(last.session.sample_count, 2u);
+  ASSERT_EQ(last.session.samples.size(), 2u);
+  EXPECT_EQ(last.session.samples[1], Eigen::Vector3d(4, 5, 6));
+  // The counter continues above the highest id seen, whatever the start order.
+  EXPECT_EQ(loaded.next_session_number, 8u);
+  EXPECT_EQ(loaded.torn_lines_dropped, 1u);
+  // The malformed original is set aside and the file rewritten with what parses.
+  ASSERT_EQ(loaded.set_aside.size(), 1u);
+  EXPECT_NE(loaded.set_aside[0].find("samples.csv.corrupt-"), std::string::npos);
+  EXPECT_EQ(read_text(newest / "samples.csv"), "x,y,z\n1,2,3\n4,5,6\n");
+  EXPECT_EQ(state_dir.session_file("20260101-110000-3", StateDir::kSamplesFile).full(),
+            newest / "samples.csv");
+  // A second load finds nothing more to drop or set aside.
+  const StateDir::Loaded again = state_dir.load();
+  EXPECT_EQ(again.torn_lines_dropped, 0u);
+  EXPECT_TRUE(again.set_aside.empty());
 }
 
 TEST(SessionStore, ConcurrentStartStopLeavesAtMostOneCollectingAndLosesNoSample) {

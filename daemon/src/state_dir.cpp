@@ -1,0 +1,309 @@
+#include "state_dir.hpp"
+
+#include <sys/stat.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <system_error>
+#include <tuple>
+#include <type_traits>
+
+#include "log.hpp"
+
+namespace magcal::daemon {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using SystemClock = std::chrono::system_clock;
+
+namespace {
+
+std::optional<SystemClock::time_point> parse_iso8601(const std::string& text) {
+  struct tm parts {};
+  int year = 0, month = 0, day = 0, hour = 0, minute = 0, second = 0;
+  char zulu = 0;
+  if (std::sscanf(text.c_str(), "%4d-%2d-%2dT%2d:%2d:%2d%c", &year, &month, &day, &hour, &minute,
+                  &second, &zulu) != 7 ||
+      zulu != 'Z')
+    return std::nullopt;
+  parts.tm_year = year - 1900;
+  parts.tm_mon = month - 1;
+  parts.tm_mday = day;
+  parts.tm_hour = hour;
+  parts.tm_min = minute;
+  parts.tm_sec = second;
+  return SystemClock::from_time_t(timegm(&parts));
+}
+
+// Session ids are "YYYYMMDD-HHMMSS-N" (UTC start time, then a counter that only grows). The
+// counter only keeps ids unique; sessions are ordered by their recorded start time.
+// A number at or above this is not taken for the counter (a planted or hand-made directory
+// name must not push it to wrap); a real rig never starts a trillion sessions.
+constexpr std::uint64_t kCounterCeiling = 1'000'000'000'000;
+
+std::optional<std::uint64_t> session_number(const std::string& id) {
+  const auto dash = id.rfind('-');
+  if (dash == std::string::npos || dash + 1 >= id.size() || id.size() > 64) return std::nullopt;
+  std::uint64_t number = 0;
+  for (std::size_t i = dash + 1; i < id.size(); ++i) {
+    if (id[i] < '0' || id[i] > '9') return std::nullopt;
+    const auto digit = static_cast<std::uint64_t>(id[i] - '0');
+    if (number > (UINT64_MAX - digit) / 10) return std::nullopt;  // would wrap: not an id of ours
+    number = number * 10 + digit;
+  }
+  return number;
+}
+
+std::optional<SystemClock::time_point> time_of_session_id(const std::string& id) {
+  int year = 0, month = 0, day = 0, hour = 0, minute = 0, second = 0;
+  if (std::sscanf(id.c_str(), "%4d%2d%2d-%2d%2d%2d", &year, &month, &day, &hour, &minute,
+                  &second) != 6)
+    return std::nullopt;
+  char text[32];
+  std::snprintf(text, sizeof text, "%04d-%02d-%02dT%02d:%02d:%02dZ", year, month, day, hour, minute,
+                second);
+  return parse_iso8601(text);
+}
+
+std::optional<SystemClock::time_point> modification_time(const fs::path& path) {
+  struct stat info {};
+  if (::stat(path.c_str(), &info) != 0) return std::nullopt;
+  return SystemClock::from_time_t(info.st_mtime);
+}
+
+double seconds_between(SystemClock::time_point from, SystemClock::time_point to) {
+  return std::chrono::duration<double>(to - from).count();
+}
+
+template <class T>
+std::optional<T> optional_field(const json& object, const char* key) {
+  const auto it = object.find(key);
+  if (it == object.end() || it->is_null()) return std::nullopt;
+  if constexpr (std::is_same_v<T, std::string>) {
+    if (!it->is_string()) return std::nullopt;
+  } else if constexpr (std::is_same_v<T, std::uint64_t>) {
+    if (!it->is_number_unsigned()) return std::nullopt;
+  } else {
+    if (!it->is_number() || !std::isfinite(it->template get<double>())) return std::nullopt;
+  }
+  return it->get<T>();
+}
+
+// The string at `key`, or "" when absent or not a string (files on disk are untrusted).
+std::string string_field(const json& object, const char* key) {
+  if (!object.is_object()) return {};
+  const auto it = object.find(key);
+  return it != object.end() && it->is_string() ? it->get<std::string>() : std::string();
+}
+
+// Renames a damaged `file` to *.corrupt-*, lists it for /status and returns the name to log.
+std::string set_aside(const fs::path& file, StateDir::Loaded& into) {
+  const auto moved = storage::set_aside(file);
+  into.set_aside.push_back(moved ? moved->string() : file.string());
+  return moved ? moved->string() : std::string("(rename failed)");
+}
+
+}  // namespace
+
+storage::StatePath StateDir::session_directory(const std::string& id) const {
+  return {root_, fs::path("sessions") / id};
+}
+
+storage::StatePath StateDir::session_file(const std::string& id, const char* name) const {
+  return {root_, fs::path("sessions") / id / name};
+}
+
+storage::StatePath StateDir::latest_result_file() const {
+  return {root_, "latest_result.json"};
+}
+
+void StateDir::load_session(const fs::path& directory, Loaded& into) const {
+  const std::string id = directory.filename().string();
+  const auto number = session_number(id);
+  const auto id_time = time_of_session_id(id);
+  if (!number || !id_time) {
+    log::warning("state dir: ignoring " + directory.string() + " (not a session directory)");
+    return;
+  }
+  Loaded::Entry entry;
+  Session& s = entry.session;
+  s.id = id;
+  s.number = *number;
+  s.started_at = *id_time;
+  bool needs_recovery = false;  // the session was collecting, or its session.json is unusable
+
+  const fs::path session_file = directory / kSessionFile;
+  const auto text = storage::read_small_file(session_file);
+  const json saved = text ? json::parse(*text, nullptr, false) : json();
+  const bool valid = saved.is_object() && string_field(saved, "id") == id &&
+                     saved.contains("state") && saved["state"].is_string();
+  if (!valid) {
+    if (text) {
+      log::warning("state dir: " + session_file.string() + " is damaged; set aside as " +
+                   set_aside(session_file, into) + ", the session is rebuilt from its samples");
+    } else {
+      log::warning("state dir: " + session_file.string() +
+                   " is missing; the session is rebuilt from its samples");
+    }
+    needs_recovery = true;
+  } else {
+    s.label = optional_field<std::string>(saved, "label");
+    if (const auto started = optional_field<std::string>(saved, "started_at"))
+      if (const auto when = parse_iso8601(*started)) s.started_at = *when;
+    if (const auto stopped = optional_field<std::string>(saved, "stopped_at"))
+      s.stopped_at = parse_iso8601(*stopped);
+    s.stop_reason = optional_field<std::string>(saved, "stop_reason");
+    s.max_samples = optional_field<std::uint64_t>(saved, "max_samples");
+    s.duration_s = optional_field<double>(saved, "duration_s");
+    s.auto_stop_coverage = optional_field<double>(saved, "auto_stop_coverage");
+    s.rate_hz = optional_field<double>(saved, "rate_hz").value_or(0);
+    s.sample_count = optional_field<std::uint64_t>(saved, "samples").value_or(0);
+    if (saved.contains("coverage") && saved["coverage"].is_object()) {
+      const std::string hit = string_field(saved["coverage"], "hit");
+      if (hit.size() == s.hit.size()) {
+        for (std::size_t i = 0; i < hit.size(); ++i) s.hit[i] = hit[i] == '1';
+        s.regions_hit = static_cast<int>(std::count(s.hit.begin(), s.hit.end(), true));
+      }
+    }
+    needs_recovery = saved["state"] != "stopped";
+  }
+  s.collecting = needs_recovery;  // sorted out in load_samples() once the newest is known
+
+  const fs::path result_file = directory / kResultFile;
+  if (const auto result_text = storage::read_small_file(result_file)) {
+    const json stored = json::parse(*result_text, nullptr, false);
+    if (stored.is_object() && stored.contains("result") && stored["result"].is_object() &&
+        stored.contains("result_seq") && stored["result_seq"].is_number_unsigned()) {
+      s.result = stored["result"];
+      s.result_seq = stored["result_seq"].get<std::uint64_t>();
+      s.fitted_at = string_field(stored, "fitted_at");
+      into.result_seq = std::max(into.result_seq, s.result_seq);
+    } else {
+      log::warning("state dir: " + result_file.string() + " is damaged; set aside as " +
+                   set_aside(result_file, into));
+    }
+  }
+  if (s.number < kCounterCeiling)
+    into.next_session_number = std::max(into.next_session_number, s.number + 1);
+  into.sessions.push_back(std::move(entry));
+}
+
+void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) const {
+  Session& s = entry.session;
+  const fs::path samples_file = session_file(s.id, kSamplesFile).full();
+  storage::LoadedSamples loaded = storage::read_samples_csv(samples_file);
+  std::error_code missing;
+  if (loaded.error &&
+      fs::symlink_status(samples_file, missing).type() != fs::file_type::not_found && !missing) {
+    // Unreadable (e.g. not a regular file): set it aside like any damaged file.
+    log::warning("state dir: " + *loaded.error + "; set aside as " + set_aside(samples_file, into));
+  }
+  if (loaded.torn_lines > 0) {
+    into.torn_lines_dropped += loaded.torn_lines;
+    // Cut from the file too, or every restart would count it again.
+    if (auto cut_error =
+            storage::truncate_file(session_file(s.id, kSamplesFile), loaded.complete_bytes))
+      into.errors.push_back(*cut_error);
+    log::notice("state dir: " + samples_file.string() +
+                ": dropped an unterminated last line (the daemon was stopped mid-write)");
+  }
+  if (loaded.bad_lines > 0) {
+    // Keep what parses; the damaged original is set aside for a person to look at.
+    const std::string moved = set_aside(samples_file, into);
+    std::string rewritten = storage::kSamplesHeader;
+    for (const auto& sample : loaded.samples) storage::append_sample_line(rewritten, sample);
+    if (auto write_error = storage::write_file_atomic(session_file(s.id, kSamplesFile), rewritten))
+      into.errors.push_back(*write_error);
+    log::warning("state dir: " + samples_file.string() + " had " +
+                 std::to_string(loaded.bad_lines) + " malformed lines; original set aside as " +
+                 moved);
+  }
+  s.sample_count = loaded.samples.size();
+  s.samples.assign(loaded.samples);
+  if (s.collecting) {
+    // It was collecting when the daemon died: what reached the disk is the session.
+    s.collecting = false;
+    s.stop_reason = "daemon_restart";
+    s.stopped_at = modification_time(samples_file).value_or(SystemClock::now());
+    if (*s.stopped_at < s.started_at) s.stopped_at = s.started_at;
+    const double seconds = seconds_between(s.started_at, *s.stopped_at);
+    s.rate_hz = seconds > 0 ? static_cast<double>(s.sample_count) / seconds : 0;
+    s.refresh_coverage();
+    entry.recovered = true;
+    log::notice("session " + s.id +
+                " was collecting when the daemon stopped; recovered as "
+                "stopped (daemon_restart) with " +
+                std::to_string(s.sample_count) + " samples");
+  } else {
+    s.refresh_coverage();
+  }
+  if (!newest) s.samples.clear();
+}
+
+void StateDir::load_latest_result(Loaded& into) const {
+  // latest_result.json, else the newest result of any session.
+  const fs::path latest_file = latest_result_file().full();
+  if (const auto text = storage::read_small_file(latest_file)) {
+    const json stored = json::parse(*text, nullptr, false);
+    if (stored.is_object() && stored.contains("result") && stored["result"].is_object() &&
+        stored.contains("result_seq") && stored["result_seq"].is_number_unsigned() &&
+        stored.contains("session_id") && stored["session_id"].is_string()) {
+      into.latest = LatestResult{stored["session_id"].get<std::string>(),
+                                 string_field(stored, "fitted_at"), string_field(stored, "verdict"),
+                                 stored["result_seq"].get<std::uint64_t>(), stored["result"]};
+      into.result_seq = std::max(into.result_seq, into.latest->result_seq);
+    } else {
+      log::warning("state dir: " + latest_file.string() + " is damaged; set aside as " +
+                   set_aside(latest_file, into));
+    }
+  }
+  for (const auto& entry : into.sessions) {
+    const Session& s = entry.session;
+    if (s.result && (!into.latest || s.result_seq > into.latest->result_seq)) {
+      into.latest = LatestResult{s.id, s.fitted_at, "", s.result_seq, *s.result};
+      if (s.result->contains("quality") && (*s.result)["quality"].is_object())
+        into.latest->verdict = string_field((*s.result)["quality"], "verdict");
+    }
+  }
+}
+
+StateDir::Loaded StateDir::load() const {
+  Loaded loaded;
+  const fs::path sessions_dir = root_ / "sessions";
+  if (auto error = storage::make_directory({root_, "sessions"})) {
+    loaded.errors.push_back(*error);
+    return loaded;
+  }
+  std::error_code error;
+  // error_code overloads throughout, increment included: a dir that turns unreadable mid-listing
+  // is an error to report, not an exception.
+  for (fs::directory_iterator it(sessions_dir, error), end; !error && it != end;
+       it.increment(error)) {
+    const std::string name = it->path().filename().string();
+    std::error_code type_error;
+    if (!it->is_directory(type_error) || name.find(".corrupt-") != std::string::npos) continue;
+    load_session(it->path(), loaded);
+  }
+  if (error)
+    loaded.errors.push_back("cannot list " + sessions_dir.string() + ": " + error.message());
+  // Oldest first by the recorded start (the id's counter breaks ties within one second).
+  std::sort(loaded.sessions.begin(), loaded.sessions.end(), [](const auto& a, const auto& b) {
+    return std::tie(a.session.started_at, a.session.number) <
+           std::tie(b.session.started_at, b.session.number);
+  });
+  for (std::size_t index = 0; index < loaded.sessions.size(); ++index) {
+    const bool newest = index + 1 == loaded.sessions.size();
+    // Older stopped sessions: their metadata is enough.
+    if (newest || loaded.sessions[index].session.collecting)
+      load_samples(loaded.sessions[index], newest, loaded);
+  }
+  load_latest_result(loaded);
+  log::info("state dir " + root_.string() + ": " + std::to_string(loaded.sessions.size()) +
+            " sessions" + (loaded.latest ? ", latest result of " + loaded.latest->session_id : ""));
+  return loaded;
+}
+
+}  // namespace magcal::daemon

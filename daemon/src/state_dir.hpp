@@ -1,0 +1,80 @@
+// StateDir: where the sessions live on disk, reading them back at start-up (a session that was
+// collecting when the daemon died comes back stopped, "daemon_restart") and setting damaged
+// files aside. It holds no sessions and no locks: SessionStore keeps the sessions in memory and
+// calls it, once to load and on every write for a file's place.
+//
+// Layout (--state-dir):
+//   sessions/<id>/session.json   the session object plus its limits (replaced atomically)
+//   sessions/<id>/samples.csv    "x,y,z" header, one sample a line, appended, fdatasync'd <= 0.5 s
+//   sessions/<id>/result.json    that session's latest fit {result_seq, fitted_at, result}
+//   sessions/<id>/verification.json  its latest verification (POST /verify) against a calibration
+//   latest_result.json           the newest fit of any session {session_id, ..., result}
+// Damaged files are renamed "<name>.corrupt-<time>", logged and listed in /status.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "session.hpp"
+#include "storage.hpp"
+
+namespace magcal::daemon {
+
+// The newest fit of any session, as /status and latest_result.json name it.
+struct LatestResult {
+  std::string session_id;
+  std::string fitted_at;
+  std::string verdict;
+  std::uint64_t result_seq = 0;
+  nlohmann::json result;
+};
+
+class StateDir {
+ public:
+  // The file names of one session's directory.
+  static constexpr const char* kSessionFile = "session.json";
+  static constexpr const char* kSamplesFile = "samples.csv";
+  static constexpr const char* kResultFile = "result.json";
+  static constexpr const char* kVerificationFile = "verification.json";
+
+  explicit StateDir(std::filesystem::path root) : root_(std::move(root)) {}
+
+  const std::filesystem::path& root() const { return root_; }
+  // Session `id`'s directory, and file `name` in it, reached without following symlinks.
+  storage::StatePath session_directory(const std::string& id) const;
+  storage::StatePath session_file(const std::string& id, const char* name) const;
+  storage::StatePath latest_result_file() const;
+
+  // What load() found.
+  struct Loaded {
+    struct Entry {
+      Session session;
+      bool recovered = false;  // rebuilt or stopped at load: its session.json must be rewritten
+    };
+    std::vector<Entry> sessions;  // oldest first by recorded start; only the newest has samples
+    std::optional<LatestResult> latest;
+    std::uint64_t result_seq = 0;           // the highest result_seq of any file
+    std::uint64_t next_session_number = 1;  // above every session id's counter
+    std::vector<std::string> set_aside;     // files renamed *.corrupt-* (their new names)
+    std::uint64_t torn_lines_dropped = 0;
+    std::vector<std::string> errors;  // storage failures (the dir unreadable, a cut that failed)
+  };
+
+  // Reads the sessions, the newest session's samples and the results. Never throws for bad
+  // files: each is set aside, logged and listed in Loaded::set_aside.
+  Loaded load() const;
+
+ private:
+  void load_session(const std::filesystem::path& directory, Loaded& into) const;
+  void load_samples(Loaded::Entry& entry, bool newest, Loaded& into) const;
+  void load_latest_result(Loaded& into) const;
+
+  const std::filesystem::path root_;
+};
+
+}  // namespace magcal::daemon
