@@ -67,12 +67,7 @@ bool same(const Result& a, const Result& b) {
     const Sample &s = a.samples[i], &t = b.samples[i];
     if (s.x != t.x || s.y != t.y || s.z != t.z || s.sequence != t.sequence) return false;
   }
-  const DecoderCounters &c = a.counters, &d = b.counters;
-  return c.bytes_in == d.bytes_in && c.frames_ok == d.frames_ok && c.bad_crc == d.bad_crc &&
-         c.bad_header == d.bad_header && c.bytes_discarded == d.bytes_discarded &&
-         c.sequence_gaps == d.sequence_gaps && c.overflow == d.overflow &&
-         c.bad_lines == d.bad_lines && c.sequence_restarts == d.sequence_restarts &&
-         c.lines_ignored == d.lines_ignored && c.heartbeats == d.heartbeats;
+  return a.counters == b.counters;
 }
 
 void check_result(const Result& r, std::size_t size, std::uint64_t line_ends, Units units) {

@@ -92,24 +92,15 @@ class OutputBuffer {
 };
 
 void print_counters(const protocol::Decoder& decoder, const protocol::DecoderOptions& options) {
-  const protocol::DecoderCounters& c = decoder.counters();
-  std::fprintf(
-      stderr,
-      "{\"format\": \"%s\", \"units\": \"%s\", \"bytes_in\": %llu, \"frames_ok\": %llu, "
-      "\"bad_crc\": %llu, "
-      "\"bad_header\": %llu, \"bytes_discarded\": %llu, \"sequence_gaps\": %llu, "
-      "\"sequence_restarts\": %llu, \"overflow\": %llu, \"bad_lines\": %llu, "
-      "\"lines_ignored\": %llu, \"heartbeats\": %llu}\n",
-      protocol::to_string(decoder.format()),
-      protocol::to_string(protocol::output_units(options, decoder.format())),
-      static_cast<unsigned long long>(c.bytes_in), static_cast<unsigned long long>(c.frames_ok),
-      static_cast<unsigned long long>(c.bad_crc), static_cast<unsigned long long>(c.bad_header),
-      static_cast<unsigned long long>(c.bytes_discarded),
-      static_cast<unsigned long long>(c.sequence_gaps),
-      static_cast<unsigned long long>(c.sequence_restarts),
-      static_cast<unsigned long long>(c.overflow), static_cast<unsigned long long>(c.bad_lines),
-      static_cast<unsigned long long>(c.lines_ignored),
-      static_cast<unsigned long long>(c.heartbeats));
+  // One line of JSON, the counters in kCounterFields' order.
+  std::string line = std::string("{\"format\": \"") + protocol::to_string(decoder.format()) +
+                     "\", \"units\": \"" +
+                     protocol::to_string(protocol::output_units(options, decoder.format())) + "\"";
+  for (const auto& field : protocol::kCounterFields)
+    line += std::string(", \"") + field.name +
+            "\": " + std::to_string(decoder.counters().*field.member);
+  line += "}\n";
+  std::fputs(line.c_str(), stderr);
 }
 
 int usage_error(const std::string& message) {

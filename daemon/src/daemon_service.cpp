@@ -307,7 +307,9 @@ Reply DaemonService::result(const std::optional<std::string>& format) {
 
 json DaemonService::status() {
   const DeviceStatus device = device_.status();
-  const auto& c = device.counters;
+  json counters = json::object();
+  for (const auto& field : protocol::kCounterFields)
+    counters[field.name] = device.counters.*field.member;
   const double uptime =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
   json store = store_.status_json();  // one snapshot: state and session.state agree
@@ -328,18 +330,7 @@ json DaemonService::status() {
         {"sensor", to_string(device.sensor)},
         {"error", device.error ? json(*device.error) : json(nullptr)}}},
       {"session", std::move(store["session"])},
-      {"counters",
-       {{"bytes_in", c.bytes_in},
-        {"frames_ok", c.frames_ok},
-        {"bad_crc", c.bad_crc},
-        {"bad_header", c.bad_header},
-        {"bytes_discarded", c.bytes_discarded},
-        {"sequence_gaps", c.sequence_gaps},
-        {"overflow", c.overflow},
-        {"bad_lines", c.bad_lines},
-        {"sequence_restarts", c.sequence_restarts},
-        {"lines_ignored", c.lines_ignored},
-        {"heartbeats", c.heartbeats}}},
+      {"counters", counters},
       {"storage", std::move(store["storage"])},
       {"latest_result", std::move(store["latest_result"])},
       {"auth_required", auth_required_},
@@ -387,18 +378,9 @@ std::string DaemonService::metrics() {
     out << "# HELP magcal_" << name << ' ' << help << "\n# TYPE magcal_" << name << ' ' << type
         << "\nmagcal_" << name << ' ' << value << '\n';
   };
-  const auto& c = device.counters;
-  metric("bytes_in_total", "counter", "Bytes read from the device.", c.bytes_in);
-  metric("frames_ok_total", "counter", "Frames or lines that produced a sample.", c.frames_ok);
-  metric("bad_crc_total", "counter", "Binary frames whose CRC did not match.", c.bad_crc);
-  metric("bad_header_total", "counter", "Binary frames with a bad length or version.",
-         c.bad_header);
-  metric("bytes_discarded_total", "counter", "Bytes dropped while resynchronising.",
-         c.bytes_discarded);
-  metric("sequence_gaps_total", "counter", "Frames lost, from jumps in the sequence number.",
-         c.sequence_gaps);
-  metric("overflow_total", "counter", "Readings with an axis in overflow (dropped).", c.overflow);
-  metric("bad_lines_total", "counter", "Text lines that did not parse.", c.bad_lines);
+  for (const auto& field : protocol::kCounterFields)
+    metric((std::string(field.name) + "_total").c_str(), "counter", field.help,
+           device.counters.*field.member);
   metric("device_connected", "gauge", "1 when the device is open.", device.connected ? 1 : 0);
   metric("device_stale", "gauge", "1 when connected but silent for --stale-after.",
          device.stale ? 1 : 0);

@@ -17,23 +17,6 @@ namespace {
 constexpr std::chrono::milliseconds kFirstBackoff{100};
 }  // namespace
 
-protocol::DecoderCounters operator+(const protocol::DecoderCounters& a,
-                                    const protocol::DecoderCounters& b) {
-  protocol::DecoderCounters sum;
-  sum.bytes_in = a.bytes_in + b.bytes_in;
-  sum.frames_ok = a.frames_ok + b.frames_ok;
-  sum.bad_crc = a.bad_crc + b.bad_crc;
-  sum.bad_header = a.bad_header + b.bad_header;
-  sum.bytes_discarded = a.bytes_discarded + b.bytes_discarded;
-  sum.sequence_gaps = a.sequence_gaps + b.sequence_gaps;
-  sum.overflow = a.overflow + b.overflow;
-  sum.bad_lines = a.bad_lines + b.bad_lines;
-  sum.sequence_restarts = a.sequence_restarts + b.sequence_restarts;
-  sum.lines_ignored = a.lines_ignored + b.lines_ignored;
-  sum.heartbeats = a.heartbeats + b.heartbeats;
-  return sum;
-}
-
 const char* to_string(SensorState state) {
   switch (state) {
     case SensorState::present:

@@ -117,7 +117,4 @@ class DeviceReader {
   SensorState sensor_ = SensorState::unknown;
 };
 
-protocol::DecoderCounters operator+(const protocol::DecoderCounters& a,
-                                    const protocol::DecoderCounters& b);
-
 }  // namespace magcal::daemon

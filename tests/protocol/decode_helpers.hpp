@@ -59,11 +59,7 @@ inline Decoded decode_random_chunks(const DecoderOptions& options, const Bytes& 
 }
 
 inline bool same_counters(const DecoderCounters& a, const DecoderCounters& b) {
-  return a.bytes_in == b.bytes_in && a.frames_ok == b.frames_ok && a.bad_crc == b.bad_crc &&
-         a.bad_header == b.bad_header && a.bytes_discarded == b.bytes_discarded &&
-         a.sequence_gaps == b.sequence_gaps && a.overflow == b.overflow &&
-         a.bad_lines == b.bad_lines && a.sequence_restarts == b.sequence_restarts &&
-         a.lines_ignored == b.lines_ignored && a.heartbeats == b.heartbeats;
+  return a == b;
 }
 
 inline bool same_samples(const std::vector<Sample>& a, const std::vector<Sample>& b) {

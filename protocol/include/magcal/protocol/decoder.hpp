@@ -6,6 +6,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <iterator>
 #include <memory>
 #include <optional>
 #include <string>
@@ -41,23 +42,65 @@ struct Sample {
   std::optional<Chip> chip;               // the frame's chip id (binary only)
 };
 
-// What the decoder has seen and thrown away. Counters only grow.
+// What the decoder has seen and thrown away; what each counts is in kCounterFields below.
+// Counters only grow.
 struct DecoderCounters {
-  std::uint64_t bytes_in = 0;         // bytes fed in
-  std::uint64_t frames_ok = 0;        // frames/lines that produced a sample
-  std::uint64_t bad_crc = 0;          // binary frames whose CRC did not match
-  std::uint64_t bad_header = 0;       // binary frames with a bad length or version
-  std::uint64_t bytes_discarded = 0;  // bytes dropped while resyncing
-  std::uint64_t sequence_gaps = 0;    // frames lost, from jumps in the sequence number
-  std::uint64_t overflow = 0;         // readings with an axis in overflow (dropped)
-  std::uint64_t bad_lines = 0;        // text lines that did not parse (ascii/motioncal)
-  // Added by the protocol owner:
-  std::uint64_t sequence_restarts = 0;  // sequence went backwards/repeated (bridge reset): no gap
-  std::uint64_t lines_ignored = 0;      // well-formed lines carrying no magnetometer sample
-                                        // (MotionCal "Uni:"/"Cal1:"/"Cal2:"); empty lines
-                                        // are skipped without a count
-  std::uint64_t heartbeats = 0;  // binary heartbeat frames: bridge alive, no sensor (no sample)
+  std::uint64_t bytes_in = 0;
+  std::uint64_t frames_ok = 0;
+  std::uint64_t bad_crc = 0;
+  std::uint64_t bad_header = 0;
+  std::uint64_t bytes_discarded = 0;
+  std::uint64_t sequence_gaps = 0;
+  std::uint64_t sequence_restarts = 0;
+  std::uint64_t overflow = 0;
+  std::uint64_t bad_lines = 0;
+  std::uint64_t lines_ignored = 0;
+  std::uint64_t heartbeats = 0;
+
+  DecoderCounters& operator+=(const DecoderCounters& other);
 };
+
+// Every counter once: its name (in /status "counters", `magcal decode`'s summary and, with
+// "_total", /metrics), its member and what it counts (the /metrics HELP text). Whatever lists
+// the counters walks this table, so none can be left out of one of them.
+struct CounterField {
+  const char* name;
+  std::uint64_t DecoderCounters::*member;
+  const char* help;
+};
+inline constexpr CounterField kCounterFields[] = {
+    {"bytes_in", &DecoderCounters::bytes_in, "Bytes read from the device."},
+    {"frames_ok", &DecoderCounters::frames_ok, "Frames or lines that produced a sample."},
+    {"bad_crc", &DecoderCounters::bad_crc, "Binary frames whose CRC did not match."},
+    {"bad_header", &DecoderCounters::bad_header, "Binary frames with a bad length or version."},
+    {"bytes_discarded", &DecoderCounters::bytes_discarded, "Bytes dropped while resynchronising."},
+    {"sequence_gaps", &DecoderCounters::sequence_gaps,
+     "Frames lost, from jumps in the sequence number."},
+    {"sequence_restarts", &DecoderCounters::sequence_restarts,
+     "Sequence numbers that went back or repeated (a bridge reset; no gap counted)."},
+    {"overflow", &DecoderCounters::overflow, "Readings with an axis in overflow (dropped)."},
+    {"bad_lines", &DecoderCounters::bad_lines, "Text lines that did not parse."},
+    {"lines_ignored", &DecoderCounters::lines_ignored,
+     // Empty lines are skipped without a count.
+     "Well-formed lines carrying no magnetometer sample (MotionCal Uni:, Cal1:, Cal2:)."},
+    {"heartbeats", &DecoderCounters::heartbeats,
+     "Heartbeat frames: the bridge is alive and has no sensor."},
+};
+static_assert(sizeof(DecoderCounters) == std::size(kCounterFields) * sizeof(std::uint64_t),
+              "every DecoderCounters member needs its row in kCounterFields");
+
+inline DecoderCounters& DecoderCounters::operator+=(const DecoderCounters& other) {
+  for (const auto& field : kCounterFields) this->*field.member += other.*field.member;
+  return *this;
+}
+inline DecoderCounters operator+(DecoderCounters a, const DecoderCounters& b) {
+  return a += b;
+}
+inline bool operator==(const DecoderCounters& a, const DecoderCounters& b) {
+  for (const auto& field : kCounterFields)
+    if (a.*field.member != b.*field.member) return false;
+  return true;
+}
 
 // Longest text line accepted, in bytes without its line end. A longer line is counted in
 // bad_lines once and skipped up to the next CR or LF, so memory stays bounded.
