@@ -33,3 +33,11 @@ add_executable(daemon_units_e2e_test units_e2e_test.cpp)
 target_link_libraries(daemon_units_e2e_test PRIVATE magcal_test_support magcal_sim magcal_protocol
   GTest::gtest_main magcal_warnings util)
 gtest_discover_tests(daemon_units_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
+
+# web/API.md against the real daemon's /status, session object and /metrics.
+add_executable(daemon_api_doc_test api_doc_test.cpp)
+target_link_libraries(daemon_api_doc_test PRIVATE magcal_test_support GTest::gtest_main
+  magcal_warnings)
+target_compile_definitions(daemon_api_doc_test PRIVATE
+  MAGCAL_API_MD="${PROJECT_SOURCE_DIR}/web/API.md")
+gtest_discover_tests(daemon_api_doc_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)

@@ -1,0 +1,179 @@
+// web/API.md against what the real daemon answers: the keys of /status, of the session object
+// and the names /metrics exposes must be exactly the ones the document lists, so the contract
+// the page and a rig's scripts are written to cannot drift from the code unnoticed.
+//
+// The document is read as it is written for people: the JSON sketches under "## Session object"
+// and "## /status" (a key is a quoted string followed by ':', its object's braces give it its
+// path, `a | b` alternatives and `<...>` placeholders are ignored), and every `magcal_...` name
+// in backticks under "## /metrics".
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <regex>
+#include <set>
+#include <sstream>
+#include <string>
+
+#include "daemon_harness.hpp"
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using magcal::testing::DaemonConfig;
+using magcal::testing::DaemonProcess;
+using magcal::testing::wait_until;
+using nlohmann::json;
+
+namespace {
+
+using Keys = std::set<std::string>;
+
+std::string api_md() {
+  std::ifstream in(MAGCAL_API_MD);
+  std::stringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+// The text of the section under `heading` (a whole "## ..." line), up to the next "## ".
+std::string section(const std::string& doc, const std::string& heading) {
+  const auto start = doc.find("\n" + heading + "\n");
+  if (start == std::string::npos) return {};
+  const auto body = start + heading.size() + 2;
+  const auto end = doc.find("\n## ", body);
+  return doc.substr(body, end == std::string::npos ? std::string::npos : end - body);
+}
+
+// The first ```json block of a section.
+std::string json_sketch(const std::string& text) {
+  const auto open = text.find("```json\n");
+  if (open == std::string::npos) return {};
+  const auto close = text.find("```", open + 8);
+  return text.substr(open + 8, close - open - 8);
+}
+
+// Dotted key paths of a JSON sketch: "device", "device.path", ... .
+Keys sketch_keys(const std::string& sketch) {
+  Keys keys;
+  std::vector<std::string> prefixes;
+  std::string last_key;
+  for (std::size_t i = 0; i < sketch.size(); ++i) {
+    const char c = sketch[i];
+    if (c == '"') {
+      const auto end = sketch.find('"', i + 1);
+      if (end == std::string::npos) break;
+      const std::string word = sketch.substr(i + 1, end - i - 1);
+      std::size_t next = end + 1;
+      while (next < sketch.size() && (sketch[next] == ' ' || sketch[next] == '\n')) ++next;
+      if (next < sketch.size() && sketch[next] == ':') {
+        keys.insert((prefixes.empty() ? "" : prefixes.back()) + word);
+        last_key = word;
+      }
+      i = end;
+    } else if (c == '{') {
+      prefixes.push_back(prefixes.empty() ? "" : prefixes.back() + last_key + ".");
+    } else if (c == '}' && !prefixes.empty()) {
+      prefixes.pop_back();
+    }
+  }
+  return keys;
+}
+
+// Dotted key paths of a real reply; the keys in `opaque` are leaves (documented elsewhere).
+void collect_keys(const json& object, const std::string& prefix, const Keys& opaque, Keys& keys) {
+  for (const auto& [key, value] : object.items()) {
+    const std::string path = prefix + key;
+    keys.insert(path);
+    if (value.is_object() && opaque.count(path) == 0) collect_keys(value, path + ".", opaque, keys);
+  }
+}
+
+Keys metric_names_documented(const std::string& text) {
+  Keys names;
+  const std::regex name("`(magcal_[a-z0-9_]+)");
+  for (std::sregex_iterator it(text.begin(), text.end(), name), end; it != end; ++it)
+    names.insert((*it)[1]);
+  return names;
+}
+
+Keys metric_names_exposed(const std::string& metrics) {
+  Keys names;
+  std::istringstream lines(metrics);
+  for (std::string line; std::getline(lines, line);) {
+    if (line.empty() || line[0] == '#') continue;
+    names.insert(line.substr(0, line.find_first_of("{ ")));
+  }
+  return names;
+}
+
+// "in the code only: ...; in API.md only: ..." for a failure message.
+std::string difference(const Keys& code, const Keys& doc) {
+  std::string code_only, doc_only;
+  for (const auto& key : code)
+    if (doc.count(key) == 0) code_only += " " + key;
+  for (const auto& key : doc)
+    if (code.count(key) == 0) doc_only += " " + key;
+  return "in the daemon's reply only:" + code_only + "\nin web/API.md only:" + doc_only;
+}
+
+// A daemon on the simulator, with a hook (so its metrics show) and one fitted session, so that
+// every optional part of /status is an object rather than null.
+class ApiDoc : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    DaemonConfig config;
+    config.args = {"--device", "sim", "--on-result", "/bin/true"};
+    daemon_ = std::make_unique<DaemonProcess>(config);
+    daemon_->start();
+    ASSERT_TRUE(daemon_->wait_healthy()) << daemon_->log_text();
+    ASSERT_EQ(daemon_->post("/start").status, 201) << daemon_->log_text();
+    ASSERT_TRUE(wait_until(
+        [&] {
+          const json status = daemon_->status();
+          return status.is_object() && status["session"].is_object() &&
+                 status["session"]["samples"].get<std::uint64_t>() >= 600;
+        },
+        30s))
+        << daemon_->log_text();
+    ASSERT_EQ(daemon_->post("/stop").status, 200);
+    const auto fit = daemon_->post("/fit");
+    ASSERT_EQ(fit.status, 200) << fit.body;
+  }
+
+  std::unique_ptr<DaemonProcess> daemon_;
+};
+
+TEST_F(ApiDoc, StatusKeysAreExactlyTheDocumentedOnes) {
+  const Keys documented = sketch_keys(json_sketch(section(api_md(), "## /status")));
+  ASSERT_GT(documented.size(), 10u) << "the /status sketch was not found in web/API.md";
+  const json status = daemon_->status();
+  ASSERT_TRUE(status["latest_result"].is_object());
+  Keys produced;
+  collect_keys(status, "", {"session"}, produced);
+  EXPECT_EQ(produced, documented) << difference(produced, documented);
+}
+
+TEST_F(ApiDoc, SessionObjectKeysAreExactlyTheDocumentedOnes) {
+  const Keys documented = sketch_keys(json_sketch(section(api_md(), "## Session object")));
+  ASSERT_GT(documented.size(), 5u) << "the session sketch was not found in web/API.md";
+  const json status = daemon_->status();
+  ASSERT_TRUE(status["session"].is_object());
+  Keys produced;
+  collect_keys(status["session"], "", {}, produced);
+  EXPECT_EQ(produced, documented) << difference(produced, documented);
+  // /sessions/{id} and /sessions list the same object.
+  const std::string id = status["session"]["id"];
+  Keys from_session;
+  collect_keys(daemon_->get("/sessions/" + id).json(), "", {}, from_session);
+  EXPECT_EQ(from_session, documented) << difference(from_session, documented);
+}
+
+TEST_F(ApiDoc, MetricNamesAreExactlyTheDocumentedOnes) {
+  const Keys documented = metric_names_documented(section(api_md(), "## /metrics"));
+  const auto reply = daemon_->get("/metrics");
+  ASSERT_EQ(reply.status, 200);
+  const Keys exposed = metric_names_exposed(reply.body);
+  ASSERT_GT(exposed.size(), 20u) << reply.body;
+  EXPECT_EQ(exposed, documented) << difference(exposed, documented);
+}
+
+}  // namespace
