@@ -75,4 +75,6 @@ set(_magcal_install_code [[
 string(CONFIGURE "${_magcal_install_code}" _magcal_install_code @ONLY)
 install(CODE "${_magcal_install_code}")
 install(FILES "${PROJECT_SOURCE_DIR}/systemd/99-magcal.rules" DESTINATION lib/udev/rules.d)
+# The unit's Documentation= names it there.
+install(FILES "${PROJECT_SOURCE_DIR}/README.md" DESTINATION ${CMAKE_INSTALL_DOCDIR})
 install(FILES "${PROJECT_SOURCE_DIR}/systemd/magcal-serial.conf" DESTINATION lib/modules-load.d)

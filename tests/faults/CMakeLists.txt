@@ -1,4 +1,4 @@
-# Fault tests of magcald (issue 6): the real daemon binary on real ptys and a real state dir,
+# Fault tests of magcald: the real daemon binary on real ptys and a real state dir,
 # driven over real HTTP (tests/support's harness). Each gtest runs as its own ctest test, so in
 # its own process (the storage tests unshare a private mount namespace).
 set_property(DIRECTORY PROPERTY LABELS faults)  # every test of this directory

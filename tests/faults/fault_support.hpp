@@ -1,4 +1,4 @@
-// Helpers of the fault tests (issue 6): the test plays a USB bridge by writing BridgeSimulator
+// Helpers of the fault tests: the test plays a USB bridge by writing BridgeSimulator
 // binary frames (sequence-numbered, so every frame is accounted for) into a pty master, on a
 // paced thread when a test needs a live stream, and reads the daemon back over HTTP, from its
 // state dir and from /proc. Built on tests/support's harness (DaemonProcess, PtyPair, TempDir).

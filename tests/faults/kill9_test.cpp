@@ -13,7 +13,7 @@ namespace {
 
 constexpr int kKills = 20;
 constexpr double kRateHz = 200;
-// issue 4: "at most the last second of samples" is lost.
+// samples.csv is fdatasync'd every 0.5 s (daemon/README.md); one second allows a late tick.
 constexpr std::uint64_t kOneSecondOfSamples = static_cast<std::uint64_t>(kRateHz);
 // Frames the pty and the streamer thread may hold between "written" and "read by the daemon".
 constexpr std::uint64_t kInFlightSlack = 20;

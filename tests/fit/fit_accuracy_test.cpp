@@ -21,7 +21,8 @@ constexpr std::size_t kTargetSamples = 100000;
 // ~50 %, so 21 seeds pin the median to ~10 %.
 constexpr int kTargetSeeds = 21;
 
-// Targets of issue 2 (db in counts, dQ relative Frobenius error of K^T K).
+// The accuracy targets fit/README.md "Tolerances and measured figures" states (db in counts,
+// dQ relative Frobenius error of K^T K).
 constexpr double kSphereShapeTarget = 3.5e-4;  // full sphere, sigma = 3
 constexpr double kSphereOffsetTarget = 0.03;   // full sphere, sigma = 3
 constexpr double kCapOffsetTarget = 0.4;       // 60 deg cap, sigma = 1

@@ -26,7 +26,7 @@ namespace {
 using nlohmann::json;
 namespace fs = std::filesystem;
 
-// Calibrated radius std of the public captures (issue 2: "about 0.021 and 0.013"); the
+// Calibrated radius std of the public captures (fit/README.md, verdict table: 0.013-0.021); the
 // tolerance allows for the estimator's choices (outlier rule, refinement), not for a wrong fit:
 // the raw spread of these captures is 3.6 % and 1.3 % of the radius.
 constexpr double kBazhinRadiusStd = 0.021;

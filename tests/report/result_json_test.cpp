@@ -1,4 +1,4 @@
-// The result JSON: the shape of issue 2 / README, and never a NaN or Inf.
+// The result JSON: the shape README.md documents, and never a NaN or Inf.
 #include <cmath>
 #include <limits>
 #include <string>

@@ -1,4 +1,4 @@
-// HTTP abuse over raw sockets (issue 6): what reaches the wire, and that the server stays
+// HTTP abuse over raw sockets: what reaches the wire, and that the server stays
 // answerable and its memory bounded. Figures are printed as "[ measured ]" lines, never asserted
 // beyond generous functional timeouts.
 #include <sys/resource.h>

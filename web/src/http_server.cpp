@@ -30,7 +30,8 @@ using httplib::Request;
 using httplib::Response;
 using HandlerResponse = httplib::Server::HandlerResponse;
 
-// The page may load only what the daemon serves itself (issue 5: no request leaves the rig).
+// The page may load only what the daemon serves itself: a rig often has no network beyond it,
+// and no request may leave the rig.
 constexpr const char* kPagePolicy =
     "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; "
     "connect-src 'self'; font-src 'self'; object-src 'none'; base-uri 'none'; "

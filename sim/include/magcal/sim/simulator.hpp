@@ -38,7 +38,6 @@ struct SimOptions {
   double cap_deg = 180;  // half-angle of the cap of directions visited; 180 = full sphere
   double cap_axis[3] = {0, 0, 1};
   Faults faults;
-  // Added by the sim owner:
   std::uint8_t gain_code = 1;     // HMC5883L CRB GN (1 = 1090 LSB/G, the chip's default) or
                                   // QMC5883L RNG (0 = +-2 G); sent in every binary frame
   double turn_deg_per_frame = 3;  // RMS angular speed of the hand turning the device

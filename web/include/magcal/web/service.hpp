@@ -65,7 +65,8 @@ struct ServerOptions {
   std::chrono::milliseconds write_timeout{5000};
   std::chrono::milliseconds events_interval{250};  // /events status period
 
-  // Added by web/: further limits (defaults suit a bench rig; see web/API.md "Limits").
+  // Connection and request limits (defaults suit a bench rig; web/API.md "Limits" says what
+  // happens beyond each).
   std::chrono::milliseconds keep_alive_timeout{5000};  // idle time before a connection is closed
   std::size_t keep_alive_max_requests = 100;           // requests per connection, then close
   std::size_t max_connections = 256;                   // open connections; more are closed at once
