@@ -174,22 +174,18 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
       if (!format)
         throw UsageError{"--format '" + text + "' is not one of json, c, ardupilot, px4"};
       options.format = *format;
-    } else if (arg == "--driver") {
-      const std::string text = value();
-      options.export_options.driver = report::parse_driver(text);
-      if (!options.export_options.driver)
-        throw UsageError{"--driver '" + text + "' is not one of hmc5883l, qmc5883l"};
-    } else if (arg == "--external") {
-      no_value();
-      options.export_options.external = true;
-    } else if (arg == "--orient") {
-      const std::string text = value();
-      int orient = -1;
-      const auto [ptr, ec] = std::from_chars(text.data(), text.data() + text.size(), orient);
-      if (ec != std::errc() || ptr != text.data() + text.size() || orient < 0 ||
-          orient > report::kMaxOrientation)
-        throw UsageError{"--orient '" + text + "' is not an ArduPilot Rotation value 0..37"};
-      options.export_options.orient = orient;
+    } else if (arg == "--driver" || arg == "--external" || arg == "--orient") {
+      // The daemon's query parameters of the same names, parsed by the same function.
+      std::string text = "true";
+      if (arg == "--external")
+        no_value();
+      else
+        text = value();
+      try {
+        report::set_export_option(options.export_options, arg.substr(2), text);
+      } catch (const std::invalid_argument& error) {
+        throw UsageError{std::string("--") + error.what()};
+      }
     } else if (arg == "--units" || arg == "--input-units") {
       const std::string text = value();
       const auto units = report::parse_units(text);

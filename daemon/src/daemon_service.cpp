@@ -250,22 +250,10 @@ Reply export_reply(const json& result, const std::optional<std::string>& format,
                    const web::Service::ExportParams& params) {
   report::ExportOptions options;
   for (const auto& [name, value] : params) {
-    if (name == "driver") {
-      options.driver = report::parse_driver(value);
-      if (!options.driver)
-        return error_reply(400, "BAD_REQUEST", "driver must be hmc5883l or qmc5883l");
-    } else if (name == "external") {
-      if (value != "true" && value != "false" && value != "1" && value != "0")
-        return error_reply(400, "BAD_REQUEST", "external must be true or false");
-      options.external = value == "true" || value == "1";
-    } else if (name == "orient") {
-      const bool digits = !value.empty() && value.size() <= 3 &&
-                          value.find_first_not_of("0123456789") == std::string::npos;
-      options.orient = digits ? std::stoi(value) : -1;
-      if (options.orient < 0 || options.orient > report::kMaxOrientation)
-        return error_reply(400, "BAD_REQUEST",
-                           "orient must be an ArduPilot Rotation value from 0 to " +
-                               std::to_string(report::kMaxOrientation));
+    try {
+      report::set_export_option(options, name, value);  // other parameters are not ours
+    } catch (const std::invalid_argument& error) {
+      return error_reply(400, "BAD_REQUEST", error.what());
     }
   }
   if (!format) return json_reply(200, result);

@@ -478,6 +478,31 @@ std::optional<Driver> parse_driver(const std::string& text) {
   return std::nullopt;
 }
 
+bool set_export_option(ExportOptions& options, const std::string& name, const std::string& value) {
+  if (name == "driver") {
+    const auto driver = parse_driver(value);
+    if (!driver)
+      throw std::invalid_argument("driver '" + value + "' is not one of hmc5883l, qmc5883l");
+    options.driver = driver;
+  } else if (name == "external") {
+    if (value != "true" && value != "false" && value != "1" && value != "0")
+      throw std::invalid_argument("external '" + value + "' is not one of true, false");
+    options.external = value == "true" || value == "1";
+  } else if (name == "orient") {
+    // At most 3 digits: no sign, no spaces, nothing std::stoi would wrap.
+    const bool digits = !value.empty() && value.size() <= 3 &&
+                        value.find_first_not_of("0123456789") == std::string::npos;
+    const int orient = digits ? std::stoi(value) : -1;
+    if (orient < 0 || orient > kMaxOrientation)
+      throw std::invalid_argument("orient '" + value + "' is not an ArduPilot Rotation value 0.." +
+                                  std::to_string(kMaxOrientation));
+    options.orient = orient;
+  } else {
+    return false;
+  }
+  return true;
+}
+
 Eigen::Matrix3d symmetric_soft_iron(const Eigen::Matrix3d& K) {
   // K^T K = A describes the ellipsoid (m - b)^T A (m - b) = 1 whatever the form of K; its
   // principal square root is the one factor of A that adds no rotation.

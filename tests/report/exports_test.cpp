@@ -123,6 +123,33 @@ void expect_near_relative(const Eigen::Vector3d& actual, const Eigen::Vector3d& 
       << what << ": " << actual.transpose() << " vs " << expected.transpose();
 }
 
+TEST(ExportOptions, QueryParametersAndCliOptionsAreParsedOneWay) {
+  ExportOptions options;
+  EXPECT_TRUE(set_export_option(options, "driver", "qmc5883l"));
+  EXPECT_TRUE(set_export_option(options, "external", "1"));
+  EXPECT_TRUE(set_export_option(options, "orient", "37"));
+  EXPECT_EQ(options.driver, Driver::qmc5883l);
+  EXPECT_TRUE(options.external);
+  EXPECT_EQ(options.orient, 37);
+  EXPECT_TRUE(set_export_option(options, "external", "false"));
+  EXPECT_FALSE(options.external);
+  EXPECT_FALSE(set_export_option(options, "format", "c"));  // not an export option: left alone
+  // Out of range, signed, padded or too long: refused with the value named, options unchanged.
+  for (const char* orient : {"38", "-1", "+2", " 2", "0002", "", "99999999999"}) {
+    try {
+      set_export_option(options, "orient", orient);
+      ADD_FAILURE() << "orient '" << orient << "' accepted";
+    } catch (const std::invalid_argument& error) {
+      EXPECT_NE(std::string(error.what()).find(std::string("'") + orient + "'"), std::string::npos)
+          << error.what();
+    }
+  }
+  EXPECT_EQ(options.orient, 37);
+  EXPECT_THROW(set_export_option(options, "driver", "ak8963"), std::invalid_argument);
+  EXPECT_THROW(set_export_option(options, "external", "yes"), std::invalid_argument);
+  EXPECT_EQ(options.driver, Driver::qmc5883l);
+}
+
 TEST(ArdupilotExport, OffsetsAreMinusBInMilligaussAndTheMatrixIsKTimesTheRadius) {
   // Scaled so K (m - b) = 1 on a 48 uT sphere: DIA near 1, inside ArduPilot's 0.2..5.
   const Eigen::Matrix3d K = symmetric_test_K() * 5;

@@ -71,6 +71,12 @@ struct ExportOptions {
 };
 inline constexpr int kMaxOrientation = 37;
 
+// Sets the export option `name` ("driver", "external" or "orient") from its text, as magcald's
+// query parameters and `magcal fit`'s options give it ("external": true/false/1/0). Returns
+// false when `name` is not an export option; throws std::invalid_argument naming the value and
+// what it may be.
+bool set_export_option(ExportOptions& options, const std::string& name, const std::string& value);
+
 // An export refused because the calibration breaks the target's limits (ArduPilot's DIA, ODI,
 // offset and field checks, a value no C float holds, a result in counts for an autopilot):
 // 422 from the daemon, exit 1 from `magcal fit`. what() says which limit and the value.
