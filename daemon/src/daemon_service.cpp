@@ -1,13 +1,13 @@
 #include "daemon_service.hpp"
 
 #include <cmath>
-#include <sstream>
 
 #include "device_identity.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/fit/verify.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
+#include "magcal/web/prometheus.hpp"
 #include "storage.hpp"
 
 namespace magcal::daemon {
@@ -361,13 +361,12 @@ Reply DaemonService::session_result(const std::string& id,
 std::string DaemonService::metrics() {
   const DeviceStatus device = device_.status();
   const StoreFigures figures = store_.figures();
-  std::ostringstream out;
-  auto metric = [&](const char* name, const char* type, const char* help, auto value) {
-    out << "# HELP magcal_" << name << ' ' << help << "\n# TYPE magcal_" << name << ' ' << type
-        << "\nmagcal_" << name << ' ' << value << '\n';
+  web::PrometheusText out;
+  auto metric = [&](std::string_view name, const char* type, std::string_view help, auto value) {
+    out.metric(name, type, help, value);
   };
   for (const auto& field : protocol::kCounterFields)
-    metric((std::string(field.name) + "_total").c_str(), "counter", field.help,
+    metric(std::string(field.name) + "_total", "counter", field.help,
            device.counters.*field.member);
   metric("device_connected", "gauge", "1 when the device is open.", device.connected ? 1 : 0);
   metric("device_stale", "gauge", "1 when connected but silent for --stale-after.",

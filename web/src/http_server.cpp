@@ -20,6 +20,7 @@
 #include <httplib.h>
 
 #include "connection_server.hpp"
+#include "magcal/web/prometheus.hpp"
 #include "magcal/web/service.hpp"
 #include "static_assets.hpp"
 
@@ -706,42 +707,26 @@ void HttpServer::Impl::serve_events(Response& res) {
 }
 
 std::string HttpServer::Impl::http_metrics() const {
-  std::string out;
-  out += "# HELP magcal_http_requests_total HTTP replies sent, by status code.\n";
-  out += "# TYPE magcal_http_requests_total counter\n";
+  PrometheusText out;
+  out.family("http_requests_total", "counter", "HTTP replies sent, by status code.");
   for (std::size_t code = 100; code < status_counts.size(); ++code) {
     const std::uint64_t n = status_counts[code].load();
-    if (n != 0) {
-      out += "magcal_http_requests_total{code=\"" + std::to_string(code) + "\"} " +
-             std::to_string(n) + "\n";
-    }
+    if (n != 0) out.sample("http_requests_total", "code=\"" + std::to_string(code) + "\"", n);
   }
   const auto& c = const_cast<detail::ConnectionServer&>(server).counters();
-  out += "# HELP magcal_http_connections_open Open HTTP connections.\n";
-  out += "# TYPE magcal_http_connections_open gauge\n";
-  out += "magcal_http_connections_open " + std::to_string(c.open.load()) + "\n";
-  out += "# HELP magcal_http_connections_accepted_total HTTP connections accepted.\n";
-  out += "# TYPE magcal_http_connections_accepted_total counter\n";
-  out += "magcal_http_connections_accepted_total " + std::to_string(c.accepted.load()) + "\n";
-  out += "# HELP magcal_http_connections_refused_total Connections refused, by reason.\n";
-  out += "# TYPE magcal_http_connections_refused_total counter\n";
-  out += "magcal_http_connections_refused_total{reason=\"too_many\"} " +
-         std::to_string(c.refused_too_many.load()) + "\n";
-  out += "magcal_http_connections_refused_total{reason=\"busy\"} " +
-         std::to_string(c.refused_busy.load()) + "\n";
-  out += "# HELP magcal_http_header_rejects_total Requests refused while reading headers.\n";
-  out += "# TYPE magcal_http_header_rejects_total counter\n";
-  out += "magcal_http_header_rejects_total{reason=\"too_large\"} " +
-         std::to_string(c.header_too_large.load()) + "\n";
-  out += "magcal_http_header_rejects_total{reason=\"timeout\"} " +
-         std::to_string(c.header_timeout.load()) + "\n";
-  out += "# HELP magcal_http_idle_closed_total Keep-alive connections closed when idle.\n";
-  out += "# TYPE magcal_http_idle_closed_total counter\n";
-  out += "magcal_http_idle_closed_total " + std::to_string(c.idle_closed.load()) + "\n";
-  out += "# HELP magcal_http_event_streams Open /events streams.\n";
-  out += "# TYPE magcal_http_event_streams gauge\n";
-  out += "magcal_http_event_streams " + std::to_string(active_streams.load()) + "\n";
-  return out;
+  out.metric("http_connections_open", "gauge", "Open HTTP connections.", c.open.load());
+  out.metric("http_connections_accepted_total", "counter", "HTTP connections accepted.",
+             c.accepted.load());
+  out.family("http_connections_refused_total", "counter", "Connections refused, by reason.");
+  out.sample("http_connections_refused_total", "reason=\"too_many\"", c.refused_too_many.load());
+  out.sample("http_connections_refused_total", "reason=\"busy\"", c.refused_busy.load());
+  out.family("http_header_rejects_total", "counter", "Requests refused while reading headers.");
+  out.sample("http_header_rejects_total", "reason=\"too_large\"", c.header_too_large.load());
+  out.sample("http_header_rejects_total", "reason=\"timeout\"", c.header_timeout.load());
+  out.metric("http_idle_closed_total", "counter", "Keep-alive connections closed when idle.",
+             c.idle_closed.load());
+  out.metric("http_event_streams", "gauge", "Open /events streams.", active_streams.load());
+  return out.str();
 }
 
 // ---------------------------------------------------------------- HttpServer
