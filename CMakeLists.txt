@@ -21,6 +21,10 @@ option(MAGCAL_BUILD_BENCH "Build the Google Benchmark programs" ON)
 
 include(GNUInstallDirs)
 
+# The version the programs print and /status reports, defined once: link magcal_version.
+add_library(magcal_version INTERFACE)
+target_compile_definitions(magcal_version INTERFACE MAGCAL_VERSION="${PROJECT_VERSION}")
+
 # One strict warning set for every target of ours.
 add_library(magcal_warnings INTERFACE)
 target_compile_options(magcal_warnings INTERFACE

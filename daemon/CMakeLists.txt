@@ -25,8 +25,8 @@ target_link_libraries(magcald_core
   PUBLIC magcal_web magcal_protocol magcal_sim magcal_fit magcal_report
          Boost::boost nlohmann_json::nlohmann_json Eigen3::Eigen Threads::Threads util
   PRIVATE magcal_warnings)
-target_compile_definitions(magcald_core PUBLIC MAGCAL_VERSION="${PROJECT_VERSION}"
-  BOOST_ASIO_NO_DEPRECATED)
+target_link_libraries(magcald_core PUBLIC magcal_version)
+target_compile_definitions(magcald_core PUBLIC BOOST_ASIO_NO_DEPRECATED)
 
 # Asio 1.18's scheduler trips g++ 12's -Wnull-dereference once inlined at -O2 (a middle-end
 # warning, so the system-header exemption does not catch it); only the files using Asio opt out.

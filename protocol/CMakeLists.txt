@@ -5,5 +5,4 @@ add_library(magcal_protocol
   src/text_decoder.cpp
   src/auto_decoder.cpp)
 target_include_directories(magcal_protocol PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_compile_features(magcal_protocol PUBLIC cxx_std_20)
 target_link_libraries(magcal_protocol PUBLIC magcal_units PRIVATE magcal_warnings)

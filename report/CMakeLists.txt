@@ -11,4 +11,4 @@ find_package(ZLIB REQUIRED)
 target_link_libraries(magcal_report
   PUBLIC magcal_fit nlohmann_json::nlohmann_json
   PRIVATE magcal_warnings ZLIB::ZLIB)
-target_compile_definitions(magcal_report PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")
+target_link_libraries(magcal_report PRIVATE magcal_version)

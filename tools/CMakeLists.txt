@@ -10,10 +10,10 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(MAGCAL_TOOLS_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 target_link_libraries(magcal PRIVATE magcal_report magcal_fit magcal_protocol magcal_warnings
   PkgConfig::MAGCAL_TOOLS_HTTPLIB Threads::Threads)
-target_compile_definitions(magcal PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")
+target_link_libraries(magcal PRIVATE magcal_version)
 
 add_executable(magcal-sim magcal_sim.cpp)
 target_link_libraries(magcal-sim PRIVATE magcal_sim magcal_protocol magcal_warnings)
-target_compile_definitions(magcal-sim PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")
+target_link_libraries(magcal-sim PRIVATE magcal_version)
 
 install(TARGETS magcal magcal-sim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -3,4 +3,3 @@
 # still do not depend on each other.
 add_library(magcal_units INTERFACE)
 target_include_directories(magcal_units INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_compile_features(magcal_units INTERFACE cxx_std_20)

@@ -38,4 +38,3 @@ target_include_directories(magcal_web PUBLIC include PRIVATE src)
 target_link_libraries(magcal_web
   PUBLIC nlohmann_json::nlohmann_json
   PRIVATE PkgConfig::HTTPLIB Threads::Threads magcal_warnings)
-target_compile_definitions(magcal_web PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")
