@@ -3,6 +3,7 @@
 // simulator, timers, signals); the HTTP server runs its own accept loop and worker pool.
 #include <signal.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstdio>
@@ -230,6 +231,10 @@ int run(const Options& options, const std::vector<std::string>& args) {
   server_options.host = options.listen_host;
   server_options.port = options.listen_port;
   server_options.token = token;
+  // The HTTP layer's lines obey --log-level like ours (its priorities are syslog's, as ours).
+  server_options.log = [](int priority, const std::string& line) {
+    log::write(static_cast<LogLevel>(std::clamp(priority, 3, 7)), "http: " + line);
+  };
   std::optional<magcal::web::HttpServer> server;
   int port = 0;
   try {

@@ -354,6 +354,32 @@ TEST_F(HttpServerTest, AccessLogIsOneLinePerRequestWhateverThePath) {
   }
 }
 
+TEST_F(HttpServerTest, WithALogSinkEveryLineGoesThereWithItsPriorityAndNoneToStderr) {
+  // The daemon passes its logger, so --log-level decides what of these is written.
+  std::mutex mutex;
+  std::vector<std::pair<int, std::string>> lines;
+  ServerOptions options;
+  options.access_log = true;
+  options.log = [&](int priority, const std::string& line) {
+    std::lock_guard lock(mutex);
+    lines.emplace_back(priority, line);
+  };
+  RunningServer server(service, options);
+  ::testing::internal::CaptureStderr();
+  http(server.port(), "GET", "/status");
+  service.throw_from_now("boom");
+  http(server.port(), "GET", "/status");
+  server.stop();  // a request is logged just after its reply: join the workers first
+  EXPECT_EQ(::testing::internal::GetCapturedStderr(), "");
+  std::lock_guard lock(mutex);
+  const auto has = [&](int priority, const std::string& line) {
+    return std::find(lines.begin(), lines.end(), std::make_pair(priority, line)) != lines.end();
+  };
+  EXPECT_TRUE(has(7, "127.0.0.1 GET /status 200"));
+  EXPECT_TRUE(has(3, "GET /status failed: boom"));
+  EXPECT_TRUE(has(7, "127.0.0.1 GET /status 500"));
+}
+
 TEST_F(HttpServerTest, MetricsAddHttpCountersToTheService) {
   RunningServer server(service, {});
   http(server.port(), "GET", "/nope");

@@ -604,9 +604,9 @@ void ConnectionServer::serve_connection(std::unique_ptr<Connection> conn) {
       ok = serve_one_request(conn->stream, last, client_closes, setup);
     } catch (const std::exception& e) {
       // Outside routing (e.g. in a content provider): httplib does not catch these.
-      std::fprintf(stderr, "<3>magcal-web: request failed: %s\n", e.what());
+      if (error_log_) error_log_(std::string("request failed: ") + e.what());
     } catch (...) {
-      std::fprintf(stderr, "<3>magcal-web: request failed\n");
+      if (error_log_) error_log_("request failed");
     }
     tls_connection = nullptr;
     ++conn->requests;

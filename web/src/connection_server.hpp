@@ -168,6 +168,10 @@ class ConnectionServer : public HttplibCore {
 
   void set_setup_request(SetupRequest fn) { setup_request_ = std::move(fn); }
   void set_direct_reply_observer(DirectReply fn) { direct_reply_ = std::move(fn); }
+  // Lines about requests that failed outside routing (ServerOptions::log).
+  void set_error_log(std::function<void(const std::string& line)> fn) {
+    error_log_ = std::move(fn);
+  }
 
   ConnectionCounters& counters() { return counters_; }
   const ConnectionLimits& limits() const { return limits_; }
@@ -200,6 +204,7 @@ class ConnectionServer : public HttplibCore {
   Clock::time_point accept_paused_until_{};  // out of descriptors: accept again after this
   SetupRequest setup_request_;
   DirectReply direct_reply_;
+  std::function<void(const std::string& line)> error_log_;
 
   std::mutex mutex_;
   std::condition_variable work_ready_;

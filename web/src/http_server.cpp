@@ -374,6 +374,13 @@ struct HttpServer::Impl {
   bool origin_allowed(const Request& req, Response& res) const;
   void apply(const Reply& reply, Response& res) const;
   std::string http_metrics() const;
+  // One line of ours: to ServerOptions::log, else stderr with journald's priority prefix.
+  void log(int priority, const std::string& line) const {
+    if (options.log)
+      options.log(priority, line);
+    else
+      std::fprintf(stderr, "<%d>magcal-web: %s\n", priority, line.c_str());
+  }
   void count(int status) {
     if (status >= 100 && status < static_cast<int>(status_counts.size())) {
       ++status_counts[static_cast<std::size_t>(status)];
@@ -447,7 +454,7 @@ void HttpServer::Impl::configure() {
     }
     return HandlerResponse::Handled;
   }));
-  server.set_exception_handler([](const Request& req, Response& res, std::exception_ptr ep) {
+  server.set_exception_handler([this](const Request& req, Response& res, std::exception_ptr ep) {
     std::string what = "unknown exception";
     try {
       std::rethrow_exception(ep);
@@ -457,8 +464,7 @@ void HttpServer::Impl::configure() {
     }
     // The text stays in the log: it may name files or internals (httplib 0.11.4 would put it
     // in an EXCEPTION_WHAT response header).
-    std::fprintf(stderr, "<3>magcal-web: %s %s failed: %s\n", printable(req.method).c_str(),
-                 printable(req.path).c_str(), printable(what).c_str());
+    log(3, printable(req.method) + " " + printable(req.path) + " failed: " + printable(what));
     res = Response();
     res.headers = {{"X-Content-Type-Options", "nosniff"}, {"Cache-Control", "no-store"}};
     set_error(res, 500, "INTERNAL", "internal error");
@@ -466,11 +472,12 @@ void HttpServer::Impl::configure() {
   server.set_logger([this](const Request& req, const Response& res) {
     count(res.status);
     if (options.access_log) {
-      std::fprintf(stderr, "<7>magcal-web: %s %s %s %d\n", req.remote_addr.c_str(),
-                   printable(req.method).c_str(), printable(req.path).c_str(), res.status);
+      log(7, printable(req.remote_addr) + " " + printable(req.method) + " " + printable(req.path) +
+                 " " + std::to_string(res.status));
     }
   });
   server.set_direct_reply_observer([this](int status) { count(status); });
+  server.set_error_log([this](const std::string& line) { log(3, printable(line)); });
 }
 
 bool HttpServer::Impl::authorized(const Request& req, Response& res) const {
@@ -693,8 +700,7 @@ void HttpServer::Impl::serve_events(Response& res) {
         try {
           event = "event: status\ndata: " + to_json_text(service.status()) + "\n\n";
         } catch (const std::exception& e) {
-          std::fprintf(stderr, "<3>magcal-web: /events status failed: %s\n",
-                       printable(e.what()).c_str());
+          log(3, "/events status failed: " + printable(e.what()));
           return false;  // ends the stream
         }
         if (!sink.write(event.data(), event.size())) return false;  // the client went away

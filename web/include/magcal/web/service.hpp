@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <optional>
@@ -73,7 +74,11 @@ struct ServerOptions {
   std::size_t max_header_bytes = 16 * 1024;            // request line + headers, all together
   std::size_t max_header_lines = 100;                  // request line + header lines
   std::size_t max_event_streams = 0;                   // concurrent /events; 0 = worker_threads / 2
-  bool access_log = false;                             // one debug line per request on stderr
+  bool access_log = false;                             // one debug line per request (priority 7)
+  // Where the HTTP layer's own lines go, with their syslog priority (3 a request that failed,
+  // 7 the access log). The daemon passes its logger so --log-level applies to them too; unset,
+  // they are written to stderr with journald's "<N>" prefix. Called from worker threads.
+  std::function<void(int priority, const std::string& line)> log;
 };
 
 // True for "localhost", 127.0.0.0/8 and ::1 (the hosts that may listen without a token).
