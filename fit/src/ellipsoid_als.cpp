@@ -192,10 +192,6 @@ ScatterPolynomial build_scatter(const MomentSums& moments) {
   return psi;
 }
 
-Eigen::Matrix<double, kQuadricTerms, kQuadricTerms> raw_scatter(const MomentSums& moments) {
-  return build_scatter(moments).c0;
-}
-
 AlsOutcome solve_als(const MomentSums& moments, Model model, std::optional<double> noise_hint) {
   AlsOutcome outcome;
   const ScatterPolynomial full = build_scatter(moments);

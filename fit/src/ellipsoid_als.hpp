@@ -44,9 +44,6 @@ struct ScatterPolynomial {
 
 ScatterPolynomial build_scatter(const MomentSums& moments);
 
-// Plain (uncorrected) scatter: Psi(0). Exposed for diagnostics.
-Eigen::Matrix<double, kQuadricTerms, kQuadricTerms> raw_scatter(const MomentSums& moments);
-
 // Quadric x^T A x + beta^T x + d = 0 found by ALS, in the coordinates of the moments.
 struct QuadricSolution {
   Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
