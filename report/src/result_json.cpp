@@ -105,8 +105,12 @@ json result_to_json(const fit::FitResult& result, const ResultContext& context) 
   return out;
 }
 
+json error_json(const std::string& code, const std::string& message) {
+  return {{"error", {{"code", code}, {"message", message}}}};
+}
+
 json refusal_to_json(const fit::FitRefusal& refusal) {
-  return {{"error", {{"code", fit::to_string(refusal.code)}, {"message", refusal.message}}}};
+  return error_json(fit::to_string(refusal.code), refusal.message);
 }
 
 }  // namespace magcal::report

@@ -88,7 +88,7 @@ json verification_to_json(const fit::Verification& v, const json& result) {
 }
 
 json verification_refusal_to_json(const fit::VerificationRefusal& refusal) {
-  return {{"error", {{"code", refusal.code}, {"message", refusal.message}}}};
+  return error_json(refusal.code, refusal.message);
 }
 
 }  // namespace magcal::report

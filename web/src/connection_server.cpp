@@ -18,6 +18,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "magcal/web/service.hpp"
+
 namespace magcal::web::detail {
 namespace {
 
@@ -84,7 +86,7 @@ const char* reason_phrase(int status) {
 
 // A complete error response written straight to the socket (no httplib Response exists yet).
 std::string direct_response(int status, const char* code, const char* message) {
-  const nlohmann::json body = {{"error", {{"code", code}, {"message", message}}}};
+  const nlohmann::json body = error_body(code, message);
   const std::string text = body.dump();
   std::string out = "HTTP/1.1 " + std::to_string(status) + " " + reason_phrase(status) + "\r\n";
   out += "Content-Type: application/json\r\n";

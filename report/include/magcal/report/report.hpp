@@ -47,7 +47,10 @@ class NonFiniteValueError : public std::logic_error {
   using std::logic_error::logic_error;
 };
 
-// {"error": {"code": ..., "message": ...}} for a refusal.
+// The error envelope of every refusal in files and replies, {"error": {"code", "message"}}: the
+// same shape web::error_body gives the HTTP layer's own errors (web/API.md).
+nlohmann::json error_json(const std::string& code, const std::string& message);
+// error_json() for a refusal.
 nlohmann::json refusal_to_json(const fit::FitRefusal& refusal);
 
 enum class ExportFormat { json, c, ardupilot, px4 };
