@@ -275,6 +275,9 @@ std::optional<json> SessionStore::start_locked(const StartRequest& request) {
   s->max_samples = request.max_samples.value_or(default_max_samples_);
   s->duration_s = request.duration_s;
   s->auto_stop_coverage = request.auto_stop_coverage;
+  s->bridge = request.bridge;
+  s->chip = request.chip;
+  s->units = request.units;
   s->collecting = true;
   changed_locked(*s);
   log::info("session " + s->id + " started" + (s->label ? " (" + *s->label + ")" : ""));
@@ -310,6 +313,49 @@ std::optional<FitSnapshot> SessionStore::copy_samples(std::size_t from, std::siz
     view = s->samples.view(from, to);  // chunk pointers only: the copy is made unlocked
   }
   return FitSnapshot{std::move(id), view.copy()};
+}
+
+std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
+                                                         std::string* error) {
+  fs::path file;
+  {
+    std::lock_guard lock(mutex_);
+    const Stored* s = find_locked(id);
+    if (s == nullptr) {
+      if (error != nullptr) *error = "no session '" + id + "'";
+      return std::nullopt;
+    }
+    if (s == current_locked()) {
+      const SampleChunks::View view = s->samples.view(0, SIZE_MAX);
+      return FitSnapshot{id, view.copy()};
+    }
+    file = state_dir_.session_file(s->id, StateDir::kSamplesFile).full();
+  }
+  // An older session is on disk only; reading it must not hold up the I/O thread or /status.
+  storage::LoadedSamples loaded = storage::read_samples_csv(file);
+  if (loaded.error) {
+    if (error != nullptr) *error = *loaded.error;
+    return std::nullopt;
+  }
+  return FitSnapshot{id, std::move(loaded.samples)};
+}
+
+std::vector<SessionStore::ResultEntry> SessionStore::results_since(
+    std::uint64_t since_seq, const std::optional<std::string>& since_time, std::size_t limit,
+    std::uint64_t& latest_seq) {
+  std::vector<ResultEntry> entries;
+  std::lock_guard lock(mutex_);
+  latest_seq = result_seq_;
+  for (const auto& s : sessions_) {
+    if (!s->result) continue;
+    // fitted_at is always "YYYY-MM-DDTHH:MM:SSZ" (utc_iso8601), so text order is time order.
+    const bool newer = since_time ? s->fitted_at > *since_time : s->result_seq > since_seq;
+    if (newer) entries.push_back({s->id, s->result_seq, s->fitted_at, *s->result});
+  }
+  std::sort(entries.begin(), entries.end(),
+            [](const auto& a, const auto& b) { return a.result_seq < b.result_seq; });
+  if (entries.size() > limit) entries.resize(limit);
+  return entries;
 }
 
 std::uint64_t SessionStore::store_result(const std::string& session_id, const json& result,

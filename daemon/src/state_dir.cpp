@@ -160,6 +160,9 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
     s.duration_s = optional_field<double>(saved, "duration_s");
     s.auto_stop_coverage = optional_field<double>(saved, "auto_stop_coverage");
     s.rate_hz = optional_field<double>(saved, "rate_hz").value_or(0);
+    if (saved.contains("bridge") && saved["bridge"].is_object()) s.bridge = saved["bridge"];
+    s.chip = string_field(saved, "chip");
+    s.units = string_field(saved, "units");
     s.sample_count = optional_field<std::uint64_t>(saved, "samples").value_or(0);
     if (saved.contains("coverage") && saved["coverage"].is_object()) {
       const std::string hit = string_field(saved["coverage"], "hit");

@@ -153,8 +153,12 @@ TEST_F(ApiDoc, StatusKeysAreExactlyTheDocumentedOnes) {
 }
 
 TEST_F(ApiDoc, SessionObjectKeysAreExactlyTheDocumentedOnes) {
-  const Keys documented = sketch_keys(json_sketch(section(api_md(), "## Session object")));
+  Keys documented = sketch_keys(json_sketch(section(api_md(), "## Session object")));
   ASSERT_GT(documented.size(), 5u) << "the session sketch was not found in web/API.md";
+  // The bridge here is the simulator, whose `usb` is null: the USB identity's own keys are
+  // checked against a faked sysfs (tests/rig/device_identity_test.cpp), not here.
+  std::erase_if(documented,
+                [](const std::string& key) { return key.rfind("bridge.usb.", 0) == 0; });
   const json status = daemon_->status();
   ASSERT_TRUE(status["session"].is_object());
   Keys produced;
