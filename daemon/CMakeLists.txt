@@ -13,6 +13,7 @@ add_library(magcald_core STATIC
   src/sample_chunks.cpp
   src/session.cpp
   src/session_store.cpp
+  src/state_dir.cpp
   src/state_dir_guard.cpp
   src/device_reader.cpp
   src/sim_bridge.cpp
@@ -27,8 +28,8 @@ target_link_libraries(magcald_core
   PUBLIC magcal_web magcal_protocol magcal_sim magcal_fit magcal_report
          Boost::boost nlohmann_json::nlohmann_json Eigen3::Eigen Threads::Threads util
   PRIVATE magcal_warnings)
-target_compile_definitions(magcald_core PUBLIC MAGCAL_VERSION="${PROJECT_VERSION}"
-  BOOST_ASIO_NO_DEPRECATED)
+target_link_libraries(magcald_core PUBLIC magcal_version)
+target_compile_definitions(magcald_core PUBLIC BOOST_ASIO_NO_DEPRECATED)
 
 # Asio 1.18's scheduler trips g++ 12's -Wnull-dereference once inlined at -O2 (a middle-end
 # warning, so the system-header exemption does not catch it); only the files using Asio opt out.
@@ -77,4 +78,6 @@ set(_magcal_install_code [[
 string(CONFIGURE "${_magcal_install_code}" _magcal_install_code @ONLY)
 install(CODE "${_magcal_install_code}")
 install(FILES "${PROJECT_SOURCE_DIR}/systemd/99-magcal.rules" DESTINATION lib/udev/rules.d)
+# The unit's Documentation= names it there.
+install(FILES "${PROJECT_SOURCE_DIR}/README.md" DESTINATION ${CMAKE_INSTALL_DOCDIR})
 install(FILES "${PROJECT_SOURCE_DIR}/systemd/magcal-serial.conf" DESTINATION lib/modules-load.d)

@@ -14,8 +14,8 @@ file(RELATIVE_PATH MAGCAL_CLIENT_FROM_BINDIR "${CMAKE_INSTALL_FULL_BINDIR}" "${M
 add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp verify_command.cpp
   accept_option.cpp client_exec.cpp)
 target_link_libraries(magcal PRIVATE magcal_report magcal_fit magcal_protocol magcal_warnings)
-target_compile_definitions(magcal PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}"
-  MAGCAL_CLIENT_FROM_BINDIR="${MAGCAL_CLIENT_FROM_BINDIR}")
+target_link_libraries(magcal PRIVATE magcal_version)
+target_compile_definitions(magcal PRIVATE MAGCAL_CLIENT_FROM_BINDIR="${MAGCAL_CLIENT_FROM_BINDIR}")
 
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MAGCAL_TOOLS_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
@@ -28,7 +28,7 @@ add_dependencies(magcal magcal-client)
 
 add_executable(magcal-sim magcal_sim.cpp)
 target_link_libraries(magcal-sim PRIVATE magcal_sim magcal_protocol magcal_warnings)
-target_compile_definitions(magcal-sim PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")
+target_link_libraries(magcal-sim PRIVATE magcal_version)
 
 install(TARGETS magcal magcal-sim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(TARGETS magcal-client RUNTIME DESTINATION "${CMAKE_INSTALL_LIBEXECDIR}/magcal")

@@ -1,13 +1,13 @@
 #include "daemon_service.hpp"
 
 #include <cmath>
-#include <sstream>
 
 #include "device_identity.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/fit/verify.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
+#include "magcal/web/prometheus.hpp"
 #include "storage.hpp"
 
 namespace magcal::daemon {
@@ -276,22 +276,10 @@ Reply export_reply(const json& result, const std::optional<std::string>& format,
                    const web::Service::ExportParams& params) {
   report::ExportOptions options;
   for (const auto& [name, value] : params) {
-    if (name == "driver") {
-      options.driver = report::parse_driver(value);
-      if (!options.driver)
-        return error_reply(400, "BAD_REQUEST", "driver must be hmc5883l or qmc5883l");
-    } else if (name == "external") {
-      if (value != "true" && value != "false" && value != "1" && value != "0")
-        return error_reply(400, "BAD_REQUEST", "external must be true or false");
-      options.external = value == "true" || value == "1";
-    } else if (name == "orient") {
-      const bool digits = !value.empty() && value.size() <= 3 &&
-                          value.find_first_not_of("0123456789") == std::string::npos;
-      options.orient = digits ? std::stoi(value) : -1;
-      if (options.orient < 0 || options.orient > report::kMaxOrientation)
-        return error_reply(400, "BAD_REQUEST",
-                           "orient must be an ArduPilot Rotation value from 0 to " +
-                               std::to_string(report::kMaxOrientation));
+    try {
+      report::set_export_option(options, name, value);  // other parameters are not ours
+    } catch (const std::invalid_argument& error) {
+      return error_reply(400, "BAD_REQUEST", error.what());
     }
   }
   if (!format) return json_reply(200, result);
@@ -333,7 +321,9 @@ Reply DaemonService::result(const std::optional<std::string>& format) {
 
 json DaemonService::status() {
   const DeviceStatus device = device_.status();
-  const auto& c = device.counters;
+  json counters = json::object();
+  for (const auto& field : protocol::kCounterFields)
+    counters[field.name] = device.counters.*field.member;
   const double uptime =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
   json store = store_.status_json();  // one snapshot: state and session.state agree
@@ -355,18 +345,7 @@ json DaemonService::status() {
         {"bridge", device_routes_ ? device_routes_->status_json() : json(nullptr)},
         {"error", device.error ? json(*device.error) : json(nullptr)}}},
       {"session", std::move(store["session"])},
-      {"counters",
-       {{"bytes_in", c.bytes_in},
-        {"frames_ok", c.frames_ok},
-        {"bad_crc", c.bad_crc},
-        {"bad_header", c.bad_header},
-        {"bytes_discarded", c.bytes_discarded},
-        {"sequence_gaps", c.sequence_gaps},
-        {"overflow", c.overflow},
-        {"bad_lines", c.bad_lines},
-        {"sequence_restarts", c.sequence_restarts},
-        {"lines_ignored", c.lines_ignored},
-        {"heartbeats", c.heartbeats}}},
+      {"counters", counters},
       {"storage", std::move(store["storage"])},
       {"latest_result", std::move(store["latest_result"])},
       {"auth_required", auth_required_},
@@ -419,23 +398,13 @@ Reply DaemonService::selftest() {
 std::string DaemonService::metrics() {
   const DeviceStatus device = device_.status();
   const StoreFigures figures = store_.figures();
-  std::ostringstream out;
-  auto metric = [&](const char* name, const char* type, const char* help, auto value) {
-    out << "# HELP magcal_" << name << ' ' << help << "\n# TYPE magcal_" << name << ' ' << type
-        << "\nmagcal_" << name << ' ' << value << '\n';
+  web::PrometheusText out;
+  auto metric = [&](std::string_view name, const char* type, std::string_view help, auto value) {
+    out.metric(name, type, help, value);
   };
-  const auto& c = device.counters;
-  metric("bytes_in_total", "counter", "Bytes read from the device.", c.bytes_in);
-  metric("frames_ok_total", "counter", "Frames or lines that produced a sample.", c.frames_ok);
-  metric("bad_crc_total", "counter", "Binary frames whose CRC did not match.", c.bad_crc);
-  metric("bad_header_total", "counter", "Binary frames with a bad length or version.",
-         c.bad_header);
-  metric("bytes_discarded_total", "counter", "Bytes dropped while resynchronising.",
-         c.bytes_discarded);
-  metric("sequence_gaps_total", "counter", "Frames lost, from jumps in the sequence number.",
-         c.sequence_gaps);
-  metric("overflow_total", "counter", "Readings with an axis in overflow (dropped).", c.overflow);
-  metric("bad_lines_total", "counter", "Text lines that did not parse.", c.bad_lines);
+  for (const auto& field : protocol::kCounterFields)
+    metric(std::string(field.name) + "_total", "counter", field.help,
+           device.counters.*field.member);
   metric("device_connected", "gauge", "1 when the device is open.", device.connected ? 1 : 0);
   metric("device_stale", "gauge", "1 when connected but silent for --stale-after.",
          device.stale ? 1 : 0);

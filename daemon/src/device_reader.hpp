@@ -180,7 +180,4 @@ class DeviceReader {
   std::vector<GainChange> gain_changes_;
 };
 
-protocol::DecoderCounters operator+(const protocol::DecoderCounters& a,
-                                    const protocol::DecoderCounters& b);
-
 }  // namespace magcal::daemon

@@ -18,6 +18,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "magcal/web/service.hpp"
+
 namespace magcal::web::detail {
 namespace {
 
@@ -84,7 +86,7 @@ const char* reason_phrase(int status) {
 
 // A complete error response written straight to the socket (no httplib Response exists yet).
 std::string direct_response(int status, const char* code, const char* message) {
-  const nlohmann::json body = {{"error", {{"code", code}, {"message", message}}}};
+  const nlohmann::json body = error_body(code, message);
   const std::string text = body.dump();
   std::string out = "HTTP/1.1 " + std::to_string(status) + " " + reason_phrase(status) + "\r\n";
   out += "Content-Type: application/json\r\n";
@@ -604,9 +606,9 @@ void ConnectionServer::serve_connection(std::unique_ptr<Connection> conn) {
       ok = serve_one_request(conn->stream, last, client_closes, setup);
     } catch (const std::exception& e) {
       // Outside routing (e.g. in a content provider): httplib does not catch these.
-      std::fprintf(stderr, "<3>magcal-web: request failed: %s\n", e.what());
+      if (error_log_) error_log_(std::string("request failed: ") + e.what());
     } catch (...) {
-      std::fprintf(stderr, "<3>magcal-web: request failed\n");
+      if (error_log_) error_log_("request failed");
     }
     tls_connection = nullptr;
     ++conn->requests;

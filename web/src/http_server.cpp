@@ -20,6 +20,7 @@
 #include <httplib.h>
 
 #include "connection_server.hpp"
+#include "magcal/web/prometheus.hpp"
 #include "magcal/web/service.hpp"
 #include "static_assets.hpp"
 
@@ -30,7 +31,8 @@ using httplib::Request;
 using httplib::Response;
 using HandlerResponse = httplib::Server::HandlerResponse;
 
-// The page may load only what the daemon serves itself (issue 5: no request leaves the rig).
+// The page may load only what the daemon serves itself: a rig often has no network beyond it,
+// and no request may leave the rig.
 constexpr const char* kPagePolicy =
     "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; "
     "connect-src 'self'; font-src 'self'; object-src 'none'; base-uri 'none'; "
@@ -381,6 +383,13 @@ struct HttpServer::Impl {
   bool origin_allowed(const Request& req, Response& res) const;
   void apply(const Reply& reply, Response& res) const;
   std::string http_metrics() const;
+  // One line of ours: to ServerOptions::log, else stderr with journald's priority prefix.
+  void log(int priority, const std::string& line) const {
+    if (options.log)
+      options.log(priority, line);
+    else
+      std::fprintf(stderr, "<%d>magcal-web: %s\n", priority, line.c_str());
+  }
   void count(int status) {
     if (status >= 100 && status < static_cast<int>(status_counts.size())) {
       ++status_counts[static_cast<std::size_t>(status)];
@@ -454,7 +463,7 @@ void HttpServer::Impl::configure() {
     }
     return HandlerResponse::Handled;
   }));
-  server.set_exception_handler([](const Request& req, Response& res, std::exception_ptr ep) {
+  server.set_exception_handler([this](const Request& req, Response& res, std::exception_ptr ep) {
     std::string what = "unknown exception";
     try {
       std::rethrow_exception(ep);
@@ -464,8 +473,7 @@ void HttpServer::Impl::configure() {
     }
     // The text stays in the log: it may name files or internals (httplib 0.11.4 would put it
     // in an EXCEPTION_WHAT response header).
-    std::fprintf(stderr, "<3>magcal-web: %s %s failed: %s\n", printable(req.method).c_str(),
-                 printable(req.path).c_str(), printable(what).c_str());
+    log(3, printable(req.method) + " " + printable(req.path) + " failed: " + printable(what));
     res = Response();
     res.headers = {{"X-Content-Type-Options", "nosniff"}, {"Cache-Control", "no-store"}};
     set_error(res, 500, "INTERNAL", "internal error");
@@ -473,11 +481,12 @@ void HttpServer::Impl::configure() {
   server.set_logger([this](const Request& req, const Response& res) {
     count(res.status);
     if (options.access_log) {
-      std::fprintf(stderr, "<7>magcal-web: %s %s %s %d\n", req.remote_addr.c_str(),
-                   printable(req.method).c_str(), printable(req.path).c_str(), res.status);
+      log(7, printable(req.remote_addr) + " " + printable(req.method) + " " + printable(req.path) +
+                 " " + std::to_string(res.status));
     }
   });
   server.set_direct_reply_observer([this](int status) { count(status); });
+  server.set_error_log([this](const std::string& line) { log(3, printable(line)); });
 }
 
 bool HttpServer::Impl::authorized(const Request& req, Response& res) const {
@@ -715,8 +724,7 @@ void HttpServer::Impl::serve_events(Response& res) {
         try {
           event = "event: status\ndata: " + to_json_text(service.status()) + "\n\n";
         } catch (const std::exception& e) {
-          std::fprintf(stderr, "<3>magcal-web: /events status failed: %s\n",
-                       printable(e.what()).c_str());
+          log(3, "/events status failed: " + printable(e.what()));
           return false;  // ends the stream
         }
         if (!sink.write(event.data(), event.size())) return false;  // the client went away
@@ -729,42 +737,26 @@ void HttpServer::Impl::serve_events(Response& res) {
 }
 
 std::string HttpServer::Impl::http_metrics() const {
-  std::string out;
-  out += "# HELP magcal_http_requests_total HTTP replies sent, by status code.\n";
-  out += "# TYPE magcal_http_requests_total counter\n";
+  PrometheusText out;
+  out.family("http_requests_total", "counter", "HTTP replies sent, by status code.");
   for (std::size_t code = 100; code < status_counts.size(); ++code) {
     const std::uint64_t n = status_counts[code].load();
-    if (n != 0) {
-      out += "magcal_http_requests_total{code=\"" + std::to_string(code) + "\"} " +
-             std::to_string(n) + "\n";
-    }
+    if (n != 0) out.sample("http_requests_total", "code=\"" + std::to_string(code) + "\"", n);
   }
   const auto& c = const_cast<detail::ConnectionServer&>(server).counters();
-  out += "# HELP magcal_http_connections_open Open HTTP connections.\n";
-  out += "# TYPE magcal_http_connections_open gauge\n";
-  out += "magcal_http_connections_open " + std::to_string(c.open.load()) + "\n";
-  out += "# HELP magcal_http_connections_accepted_total HTTP connections accepted.\n";
-  out += "# TYPE magcal_http_connections_accepted_total counter\n";
-  out += "magcal_http_connections_accepted_total " + std::to_string(c.accepted.load()) + "\n";
-  out += "# HELP magcal_http_connections_refused_total Connections refused, by reason.\n";
-  out += "# TYPE magcal_http_connections_refused_total counter\n";
-  out += "magcal_http_connections_refused_total{reason=\"too_many\"} " +
-         std::to_string(c.refused_too_many.load()) + "\n";
-  out += "magcal_http_connections_refused_total{reason=\"busy\"} " +
-         std::to_string(c.refused_busy.load()) + "\n";
-  out += "# HELP magcal_http_header_rejects_total Requests refused while reading headers.\n";
-  out += "# TYPE magcal_http_header_rejects_total counter\n";
-  out += "magcal_http_header_rejects_total{reason=\"too_large\"} " +
-         std::to_string(c.header_too_large.load()) + "\n";
-  out += "magcal_http_header_rejects_total{reason=\"timeout\"} " +
-         std::to_string(c.header_timeout.load()) + "\n";
-  out += "# HELP magcal_http_idle_closed_total Keep-alive connections closed when idle.\n";
-  out += "# TYPE magcal_http_idle_closed_total counter\n";
-  out += "magcal_http_idle_closed_total " + std::to_string(c.idle_closed.load()) + "\n";
-  out += "# HELP magcal_http_event_streams Open /events streams.\n";
-  out += "# TYPE magcal_http_event_streams gauge\n";
-  out += "magcal_http_event_streams " + std::to_string(active_streams.load()) + "\n";
-  return out;
+  out.metric("http_connections_open", "gauge", "Open HTTP connections.", c.open.load());
+  out.metric("http_connections_accepted_total", "counter", "HTTP connections accepted.",
+             c.accepted.load());
+  out.family("http_connections_refused_total", "counter", "Connections refused, by reason.");
+  out.sample("http_connections_refused_total", "reason=\"too_many\"", c.refused_too_many.load());
+  out.sample("http_connections_refused_total", "reason=\"busy\"", c.refused_busy.load());
+  out.family("http_header_rejects_total", "counter", "Requests refused while reading headers.");
+  out.sample("http_header_rejects_total", "reason=\"too_large\"", c.header_too_large.load());
+  out.sample("http_header_rejects_total", "reason=\"timeout\"", c.header_timeout.load());
+  out.metric("http_idle_closed_total", "counter", "Keep-alive connections closed when idle.",
+             c.idle_closed.load());
+  out.metric("http_event_streams", "gauge", "Open /events streams.", active_streams.load());
+  return out.str();
 }
 
 // ---------------------------------------------------------------- HttpServer

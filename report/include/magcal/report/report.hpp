@@ -47,7 +47,10 @@ class NonFiniteValueError : public std::logic_error {
   using std::logic_error::logic_error;
 };
 
-// {"error": {"code": ..., "message": ...}} for a refusal.
+// The error envelope of every refusal in files and replies, {"error": {"code", "message"}}: the
+// same shape web::error_body gives the HTTP layer's own errors (web/API.md).
+nlohmann::json error_json(const std::string& code, const std::string& message);
+// error_json() for a refusal.
 nlohmann::json refusal_to_json(const fit::FitRefusal& refusal);
 
 enum class ExportFormat { json, c, ardupilot, px4 };
@@ -70,6 +73,12 @@ struct ExportOptions {
   int orient = 0;
 };
 inline constexpr int kMaxOrientation = 37;
+
+// Sets the export option `name` ("driver", "external" or "orient") from its text, as magcald's
+// query parameters and `magcal fit`'s options give it ("external": true/false/1/0). Returns
+// false when `name` is not an export option; throws std::invalid_argument naming the value and
+// what it may be.
+bool set_export_option(ExportOptions& options, const std::string& name, const std::string& value);
 
 // An export refused because the calibration breaks the target's limits (ArduPilot's DIA, ODI,
 // offset and field checks, a value no C float holds, a result in counts for an autopilot):
