@@ -16,9 +16,14 @@ sysroot=$build/sysroot/root
 
 # No benchmarks (not run under emulation) and no libFuzzer targets; everything else is built, so
 # the stage also shows the whole project compiles for arm64 with -Werror.
+# Through ccache when it is there: a cached stage then recompiles only what changed.
+launcher=()
+if command -v ccache >/dev/null; then
+  launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
+fi
 cmake -S . -B "$build" -DCMAKE_TOOLCHAIN_FILE="$PWD/cmake/aarch64-linux-gnu.cmake" \
   -DMAGCAL_ARM64_SYSROOT="$sysroot" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_WERROR=ON \
-  -DMAGCAL_BUILD_BENCH=OFF -DMAGCAL_FUZZ=OFF >/dev/null
+  -DMAGCAL_BUILD_BENCH=OFF -DMAGCAL_FUZZ=OFF "${launcher[@]}" >/dev/null
 cmake --build "$build" -j "$jobs"
 
 # Emulation is ~5-20x slower than native: one test at a time per core, generous timeouts.
@@ -28,7 +33,7 @@ scripts/qemu-arm64-run.sh "$sysroot" \
 # The fit must give the same figures on arm64: the [accuracy] and [honesty] lines that
 # fit_accuracy_test printed under qemu (kept in ctest's log) against a native run of the same test.
 cmake -S . -B "$build/host" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_WERROR=ON \
-  -DMAGCAL_BUILD_BENCH=OFF >/dev/null
+  -DMAGCAL_BUILD_BENCH=OFF "${launcher[@]}" >/dev/null
 cmake --build "$build/host" -j "$jobs" --target fit_accuracy_test
 figures() { grep -ohE '\[(accuracy|honesty)\].*' "$@" | sort; }
 figures "$build/Testing/Temporary/LastTest.log" >"$build/fit-figures-arm64.txt"

@@ -85,7 +85,9 @@ if has arm64; then
 fi
 if has systemd; then
   echo "== systemd: the .deb installed and booted under systemd-nspawn"
-  targets="magcald" build build/ci -DCMAKE_BUILD_TYPE=RelWithDebInfo
+  # Configured only: the test builds its own .deb (dpkg-buildpackage) and caches the package and
+  # the Debian root under build/ci/tests/systemd.
+  cmake -S . -B build/ci -DMAGCAL_WERROR=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null
   ctest --test-dir build/ci --output-on-failure -L systemd
 fi
 echo "== all stages passed: $stages"

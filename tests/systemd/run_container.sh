@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # run_container.sh SOURCE_DIR WORK_DIR: magcal's Debian package booted under a real systemd.
-#   1. builds the .deb with dpkg-buildpackage from a copy of the tree (cached by the tree's hash)
+#   1. builds the .deb with dpkg-buildpackage from a copy of the tree (build_deb.sh; cached by
+#      the tree's hash)
 #   2. makes a Debian 12 root with debootstrap (make_rootfs.sh; cached by its package list)
 #   3. installs the .deb with apt into a fresh copy of the root, boots it with systemd-nspawn and
 #      checks, from outside, what systemd and the HTTP API say.
@@ -31,28 +32,7 @@ done
 
 # ---------------------------------------------------------------- 1. the package
 step "package"
-# What the package is built from: the tree without tests/ (not built into it), so editing a
-# test does not rebuild the package.
-package_files() { (cd "$src" && git ls-files --cached --others --exclude-standard -z -- . ':!tests'); }
-tree_hash=$(cd "$src" && package_files | xargs -0 sha256sum 2>/dev/null | sha256sum | cut -c1-16)
-pkg=$work/pkg
-deb=$pkg/magcal-$tree_hash.deb
-if [[ ! -s $deb ]]; then
-  rm -rf "$pkg"
-  mkdir -p "$pkg/magcal"
-  (cd "$src" && package_files |
-    while IFS= read -r -d '' f; do [[ -e $f ]] && printf '%s\0' "$f"; done |
-    tar --null -T - -cf -) | tar -C "$pkg/magcal" -xf -
-  (cd "$pkg/magcal" &&
-    CCACHE_BASEDIR=$pkg CCACHE_NOHASHDIR=1 CMAKE_CXX_COMPILER_LAUNCHER=$(command -v ccache || true) \
-      CMAKE_C_COMPILER_LAUNCHER=$(command -v ccache || true) \
-      DEB_BUILD_OPTIONS="parallel=${MAGCAL_JOBS:-2}" \
-      dpkg-buildpackage -b -us -uc >"$pkg/build.log" 2>&1) ||
-    { tail -n 40 "$pkg/build.log" >&2; fail "dpkg-buildpackage failed (log: $pkg/build.log)"; }
-  built=$(ls "$pkg"/magcal_*.deb)
-  mv "$built" "$deb"
-  rm -rf "$pkg/magcal"
-fi
+deb=$("$here/build_deb.sh" "$src" "$work")
 dpkg-deb -I "$deb" | sed -n 's/^ Depends: /package depends: /p'
 for f in ./usr/bin/magcald ./usr/bin/magcal ./usr/bin/magcal-sim ./usr/lib/systemd/system/magcald.service \
   './usr/lib/systemd/system/magcald@.service' ./usr/lib/udev/rules.d/99-magcal.rules \
