@@ -1,15 +1,15 @@
 #!/usr/bin/env bash
 # build_deb.sh SOURCE_DIR WORK_DIR -> prints the path of magcal's .deb, built with
 # dpkg-buildpackage from a copy of the tree. Cached as WORK_DIR/pkg/magcal-<hash>.deb, the hash
-# being that of the tree without tests/ (nothing of it goes into the package), so editing a test
-# does not rebuild the package. The build goes through ccache when it is installed.
+# being that of the tree without tests/, scripts/ and .ci/ (nothing of them goes into the
+# package), so editing a test or a CI script does not rebuild the package. The build goes through ccache when it is installed.
 set -euo pipefail
 src=$(cd "${1:?usage: build_deb.sh SOURCE_DIR WORK_DIR}" && pwd)
 work=${2:?usage: build_deb.sh SOURCE_DIR WORK_DIR}
 mkdir -p "$work"
 work=$(cd "$work" && pwd)
 
-package_files() { (cd "$src" && git ls-files --cached --others --exclude-standard -z -- . ':!tests'); }
+package_files() { (cd "$src" && git ls-files --cached --others --exclude-standard -z -- . ':!tests' ':!scripts' ':!.ci'); }
 tree_hash=$(cd "$src" && package_files | xargs -0 sha256sum 2>/dev/null | sha256sum | cut -c1-16)
 pkg=$work/pkg
 deb=$pkg/magcal-$tree_hash.deb
@@ -26,7 +26,7 @@ echo "build_deb: dpkg-buildpackage (log: $pkg/build.log)" >&2
 launcher=$(command -v ccache || true)
 (cd "$pkg/magcal" &&
   CCACHE_BASEDIR=$pkg CCACHE_NOHASHDIR=1 CMAKE_CXX_COMPILER_LAUNCHER=$launcher \
-    CMAKE_C_COMPILER_LAUNCHER=$launcher DEB_BUILD_OPTIONS="parallel=${MAGCAL_JOBS:-2}" \
+    CMAKE_C_COMPILER_LAUNCHER=$launcher DEB_BUILD_OPTIONS="parallel=${MAGCAL_JOBS:-2} noautodbgsym" \
     dpkg-buildpackage -b -us -uc >"$pkg/build.log" 2>&1) ||
   { tail -n 40 "$pkg/build.log" >&2; echo "build_deb: dpkg-buildpackage failed (log: $pkg/build.log)" >&2; exit 1; }
 built=$(ls "$pkg"/magcal_*.deb)

@@ -34,13 +34,15 @@ done
 step "package"
 deb=$("$here/build_deb.sh" "$src" "$work")
 dpkg-deb -I "$deb" | sed -n 's/^ Depends: /package depends: /p'
-for f in ./usr/bin/magcald ./usr/bin/magcal ./usr/bin/magcal-sim ./usr/lib/systemd/system/magcald.service \
-  './usr/lib/systemd/system/magcald@.service' ./usr/lib/udev/rules.d/99-magcal.rules \
+# Listed once: `grep -q` on the pipe would end dpkg-deb with SIGPIPE, a failure under pipefail.
+contents=$(dpkg-deb -c "$deb" | awk '{print $6}')
+for f in ./usr/bin/magcald ./usr/bin/magcal ./usr/bin/magcal-sim ./lib/systemd/system/magcald.service \
+  './lib/systemd/system/magcald@.service' ./usr/lib/udev/rules.d/99-magcal.rules \
   ./usr/lib/modules-load.d/magcal-serial.conf ./etc/magcal/magcald.conf \
   ./usr/share/man/man1/magcald.1.gz; do
-  dpkg-deb -c "$deb" | grep -q " $f\$" || fail "the package lacks $f"
+  grep -qxF "$f" <<<"$contents" || fail "the package lacks $f"
 done
-dpkg-deb -I "$deb" | grep -q 'Depends:.*libstdc++6' || fail "no shlibs dependency on libstdc++6"
+[[ $(dpkg-deb -f "$deb" Depends) == *libstdc++6* ]] || fail "no shlibs dependency on libstdc++6"
 
 # ---------------------------------------------------------------- 2. the root
 step "root"
@@ -64,11 +66,16 @@ stop_container() {
 }
 trap 'stop_container; rm -rf "$root"' EXIT
 
-# apt resolves the dependencies from the root's packages; nothing is downloaded.
+# As on a fresh Debian 12: apt installs the package and downloads what the root lacks of its
+# dependencies (cpp-httplib's library and brotli; the container shares the host's network) from
+# the root's mirror, whose lists are refreshed first because the cached root may be older than it.
 step "apt install ./magcal.deb"
-cp "$deb" "$root/tmp/magcal_0.1.0_amd64.deb"
-systemd-nspawn -q -D "$root" --register=no --keep-unit \
-  apt-get install -y --no-install-recommends /tmp/magcal_0.1.0_amd64.deb >"$work/apt.log" 2>&1 ||
+deb_name=magcal_0.1.0_$(dpkg --print-architecture).deb
+# Not /tmp: nspawn mounts a fresh tmpfs there.
+cp "$deb" "$root/var/cache/$deb_name"
+in_root() { systemd-nspawn -q -D "$root" --register=no --keep-unit "$@" >>"$work/apt.log" 2>&1; }
+: >"$work/apt.log"
+{ in_root apt-get update -qq && in_root apt-get install -y --no-install-recommends "/var/cache/$deb_name"; } ||
   { cat "$work/apt.log" >&2; fail "apt install of the package failed"; }
 [[ -L $root/etc/systemd/system/multi-user.target.wants/magcald.service ]] ||
   fail "postinst did not enable magcald.service"
