@@ -90,11 +90,10 @@ for name in a b; do
   p=port_$name
   printf 'listen = 127.0.0.1:%s\nformat = binary\n' "${!p}" >"$root/etc/magcal/magcal-$name.conf"
 done
-# The stand-in for a USB-serial bridge is a pty (major 136, "pts" in /proc/devices): this
-# drop-in adds its major to the unit's allow list, exactly as char-ttyUSB is in the unit.
-mkdir -p "$root/etc/systemd/system/magcald.service.d" "$root/etc/systemd/system/magcald@.service.d"
-printf '[Service]\nDeviceAllow=char-pts rw\n' >"$root/etc/systemd/system/magcald.service.d/pty-bridge.conf"
-printf '[Service]\nDeviceAllow=char-pts rw\n' >"$root/etc/systemd/system/magcald@.service.d/pty-bridge.conf"
+# The stand-in for a USB-serial bridge is a pty. The unit is used as packaged: systemd lets
+# every unit with DevicePolicy=closed use ptys (major 136, "pts") besides its allow list, so the
+# pty needs no drop-in, and it also means a pty cannot show the allow list's start-time lookup
+# (see the hot-plug step).
 
 # ---------------------------------------------------------------- 3. boot and check
 boot() {
@@ -128,18 +127,26 @@ wait_for() {  # wait_for SECONDS DESCRIPTION COMMAND...
   shift 2
   local deadline=$((SECONDS + limit))
   until "$@"; do
-    ((SECONDS < deadline)) || { ct journalctl -b --no-pager -n 60 >&2 || true; fail "$what (waited ${limit} s)"; }
+    ((SECONDS < deadline)) || {
+      ct journalctl -b --no-pager -n 60 >&2 || true
+      echo "GET /status on $port:" >&2
+      api "http://127.0.0.1:$port/status" >&2 || true
+      fail "$what (waited ${limit} s)"
+    }
     sleep 0.1
   done
 }
 mono_us() { python3 -c 'import time; print(int(time.monotonic() * 1e6))'; }
 seconds() { python3 -c "print(f'{$1 / 1e6:.2f}')"; }
 status_of() { json "http://127.0.0.1:$1/status" "$2"; }
+# gives WANT COMMAND...: the command's output is WANT (for wait_for, which reruns it each time).
+gives() { local want=$1; shift; [[ $("$@") == "$want" ]]; }
 is_active() { [[ $(prop "$1" ActiveState) == active ]]; }
 
 # A simulated bridge on a pty inside the container, shown as udev would: group dialout, 0660,
 # behind a symlink. Prints nothing; the link appears when the pty exists.
 plug_bridge() {  # plug_bridge NAME LINK
+  ct rm -f "/run/$1.path"
   ct systemd-run -q --unit="$1" -p StandardOutput="file:/run/$1.path" -p StandardError=journal \
     /usr/bin/magcal-sim --pty --rate 50
   wait_for 10 "$1 made no pty" ct sh -c "test -s /run/$1.path"
@@ -176,20 +183,21 @@ ct systemd-run -q --wait --pipe -p DevicePolicy=closed /usr/bin/head -c 1 /dev/z
 step "hot-plug: a bridge that appears after start"
 # magcald started with no bridge; the pty and its link appear now.
 plug_bridge bridge-main /dev/magcal-bridge
-# A tty whose major the allow list does not name is refused (EPERM) under the same policy:
-# the state bug 1 left a hot-plugged ttyUSB in when usbserial loaded after magcald started.
-if ct systemd-run -q --wait --pipe -p DevicePolicy=closed -p "DeviceAllow=char-ttyUSB rw" \
-  /bin/sh -c 'exec 3<>/dev/magcal-bridge' 2>"$work/closed.err"; then
-  fail "a pty opened although only char-ttyUSB was allowed"
+# A tty whose major the allow list does not name is refused (EPERM): the state a hot-plugged
+# ttyUSB was left in when usbserial loaded after magcald started. Shown with DevicePolicy=strict,
+# the one policy that does not add ptys to the list by itself.
+if ct systemd-run -q --wait --pipe -p DevicePolicy=strict -p "DeviceAllow=char-ttyUSB rw" \
+  /bin/sh -c 'exec 3<>/dev/magcal-bridge' 2>"$work/unlisted.err"; then
+  fail "a pty opened under DevicePolicy=strict although only char-ttyUSB was allowed"
 fi
-grep -q "Operation not permitted" "$work/closed.err" || fail "unexpected: $(cat "$work/closed.err")"
+grep -q "Operation not permitted" "$work/unlisted.err" || fail "unexpected: $(cat "$work/unlisted.err")"
 wait_for 15 "magcald did not open the hot-plugged bridge" \
-  test "$(status_of "$port" 'j["device"]["connected"]')" = True
+  gives True status_of "$port" 'j["device"]["connected"]'
 ct stat -L -c '%G %a' /dev/magcal-bridge | grep -qx "dialout 660" || fail "bridge is not dialout 0660"
 [[ $(prop magcald DynamicUser) == yes && $(prop magcald PrivateUsers) == yes ]] || fail "not under the full hardening"
 session=$(api -X POST -H 'Content-Type: application/json' -d '{"label":"container"}' \
   "http://127.0.0.1:$port/start" | python3 -c 'import json, sys; print(json.load(sys.stdin)["id"])')
-wait_for 15 "no samples arrive" test "$(status_of "$port" 'j["session"]["samples"] > 100')" = True
+wait_for 15 "no samples arrive" gives True status_of "$port" 'j["session"]["samples"] > 100'
 wait_for 10 "STATUS= does not say collecting" sh -c "nsenter -t $leader -a systemctl show -P StatusText magcald | grep -q 'connected, collecting'"
 
 step "systemd-analyze security (booted)"
@@ -222,8 +230,14 @@ restart_figure sigstop_to_ready_again_s "$t0" "$pid"
 ct journalctl -u magcald -b --no-pager | grep -q "Watchdog timeout" || fail "not restarted by the watchdog"
 
 step "kill -9"
+# The killed magcald never cleared its TIOCEXCL, and a pty keeps that flag while its master is
+# open (a ttyUSB drops it at its last close, when the killed process's descriptor goes): every
+# later open by a process without CAP_SYS_ADMIN gets EBUSY. So the bridge is replugged, as a USB
+# one would be seen after its last close.
+ct systemctl stop bridge-main
+plug_bridge bridge-main /dev/magcal-bridge
 wait_for 15 "device not reconnected after the watchdog restart" \
-  test "$(status_of "$port" 'j["device"]["connected"]')" = True
+  gives True status_of "$port" 'j["device"]["connected"]'
 samples_seen=$(json "http://127.0.0.1:$port/sessions/$session" 'j["samples"]')
 pid=$(prop magcald MainPID)
 t0=$(mono_us)
@@ -248,7 +262,7 @@ figure "systemctl_stop_s" "$(python3 -c "print(f'{$stop_ns / 1e9:.2f}')")"
 step "persistence across restart"
 ct systemctl start magcald
 wait_for 15 "session gone after restart" \
-  test "$(json "http://127.0.0.1:$port/sessions/$session" 'j["id"]')" = "$session"
+  gives "$session" json "http://127.0.0.1:$port/sessions/$session" 'j["id"]'
 
 step "template unit, two instances"
 plug_bridge bridge-a /dev/magcal-a
@@ -257,7 +271,7 @@ ct systemctl start magcald@magcal-a.service magcald@magcal-b.service
 for name in a b; do
   p=port_$name
   wait_for 15 "magcald@magcal-$name not connected" \
-    test "$(status_of "${!p}" 'j["device"]["connected"]')" = True
+    gives True status_of "${!p}" 'j["device"]["connected"]'
   [[ $(status_of "${!p}" 'j["device"]["path"]') == /dev/magcal-$name ]] || fail "instance $name reads the wrong device"
   api -X POST -H 'Content-Type: application/json' -d "{\"label\":\"rig-$name\"}" "http://127.0.0.1:${!p}/start" >/dev/null
   ct test -d "/var/lib/magcal-magcal-$name/sessions" || fail "instance $name has no state dir of its own"
@@ -273,7 +287,7 @@ nspawn_pid=""
 boot
 wait_for 20 "magcald not active after the reboot" is_active magcald
 wait_for 15 "session gone after the reboot" \
-  test "$(json "http://127.0.0.1:$port/sessions/$session" 'j["id"]')" = "$session"
+  gives "$session" json "http://127.0.0.1:$port/sessions/$session" 'j["id"]'
 
 stop_container
 figure "stage_s" "$(( ($(date +%s%N) - began) / 1000000000 ))"
