@@ -308,11 +308,14 @@ TEST(Daemon, SecondDaemonOnTheSameDeviceGetsAClearErrorAndWaits) {
   config.args = {"--device", pty.slave_path()};
   DaemonProcess second(config);
   start_healthy(second);
+  // Which check refuses it depends on who runs the test: the first daemon's TIOCEXCL stops an
+  // open without CAP_SYS_ADMIN ("in exclusive use by another process"); root passes that and
+  // meets its lock ("in use by another process").
   EXPECT_TRUE(wait_until(
       [&] {
         const json status = second.status();
         return status.is_object() && status["device"]["error"].is_string() &&
-               status["device"]["error"].get<std::string>().find("in use by another process") !=
+               status["device"]["error"].get<std::string>().find("use by another process") !=
                    std::string::npos;
       },
       5s))
