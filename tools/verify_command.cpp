@@ -1,5 +1,7 @@
 // `magcal verify --calibration RESULT.json [options] FILE|-`: applies a stored calibration,
-// unchanged, to the samples of a second rotation and prints the verification JSON.
+// unchanged, to the samples of a second rotation and prints the verification JSON. With
+// --daemon, magcald does it (POST /verify) on a session it holds: magcal runs magcal-client for
+// that (verify_daemon_command.cpp).
 // Exit status: 0 verified (with --accept: passed), 1 the samples cannot verify anything,
 // 2 a usage or input error, 3 fails --accept.
 #include <cerrno>
@@ -15,6 +17,7 @@
 #include "accept_option.hpp"
 #include "commands.hpp"
 #include "magcal/fit/verify.hpp"
+#include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 
@@ -23,12 +26,16 @@ namespace {
 
 constexpr const char* kVerifyUsage =
     "usage: magcal verify --calibration RESULT.json [options] FILE|-\n"
+    "       magcal verify --daemon URL --calibration ID|latest [--session ID] [options]\n"
     "\n"
     "Applies the calibration of RESULT.json (a `magcal fit` or magcald result) unchanged to the\n"
     "samples in FILE (a second rotation of the same unit) and prints the verification JSON:\n"
     "the sphere of the calibrated samples, their residuals against the target field and their\n"
     "coverage. Exit status: 0 verified (with --accept: passed), 1 the samples cannot verify\n"
     "anything (the refusal JSON is printed), 2 a usage or input error, 3 fails --accept.\n"
+    "With --daemon, magcald applies the calibration of session ID (or its newest fit) to the\n"
+    "samples of --session ID (default: its current session) and judges them by its configured\n"
+    "limits, overridden by --accept; the same exit statuses (3 also for its own limits).\n"
     "\n"
     "options:\n"
     "  --calibration F  the result JSON holding the calibration (required)\n"
@@ -36,6 +43,9 @@ constexpr const char* kVerifyUsage =
     "                   acceptance limits, as `magcal fit --accept`\n"
     "  --columns a,b,c  the three columns holding x,y,z (as `magcal fit`)\n"
     "  --skip-bad       skip malformed lines instead of failing\n"
+    "  --daemon URL     ask magcald (e.g. http://127.0.0.1:8750) instead of reading a FILE\n"
+    "  --session ID     with --daemon: the session whose samples are verified\n"
+    "  --token-file F   with --daemon: bearer token, first line of F\n"
     "  -h, --help       this text\n";
 
 struct UsageError {
@@ -89,6 +99,8 @@ VerifyOptions parse_arguments(int argc, char** argv) {
       }
     } else if (arg == "--skip-bad") {
       options.file.skip_bad = true;
+    } else if (arg == "--session" || arg == "--token-file") {
+      throw UsageError{arg + " needs --daemon"};
     } else {
       throw UsageError{"unknown option '" + arg + "'"};
     }
