@@ -1,5 +1,6 @@
 #include "daemon_service.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 
@@ -346,17 +347,37 @@ json DaemonService::status() {
   };
 }
 
-Reply DaemonService::samples() {
-  const auto snapshot = store_.snapshot();
-  if (!snapshot) return error_reply(404, "NO_SESSION", "there is no session yet");
+Reply DaemonService::samples(std::size_t from) {
+  const auto extent = store_.sample_extent();
+  if (!extent) return error_reply(404, "NO_SESSION", "there is no session yet");
+  // The rows are those the session held when the request came; a collecting session's later
+  // samples are for the next request, from X-Magcal-Samples-Next on.
+  const std::size_t end = extent->samples;
   // The header names the unit: "x_uT,y_uT,z_uT" (the stored samples.csv keeps "x,y,z").
   const std::string unit = to_string(device_.sample_units());
-  std::string csv = "x_" + unit + ",y_" + unit + ",z_" + unit + "\n";
-  csv.reserve(csv.size() + snapshot->samples.size() * 24);
-  for (const auto& sample : snapshot->samples) storage::append_sample_line(csv, sample);
+  std::string header = "x_" + unit + ",y_" + unit + ",z_" + unit + "\n";
   Reply reply;
-  reply.text = std::move(csv);
   reply.content_type = "text/csv; charset=utf-8";
+  reply.headers = {{"X-Magcal-Session", extent->session_id},
+                   {"X-Magcal-Samples-Next", std::to_string(end)}};
+  // Copied and formatted a slice at a time, so a reply holds ~0.4 MB whatever the session's size.
+  constexpr std::size_t kSliceSamples = 8192;
+  reply.stream = [this, id = extent->session_id, next = std::min(from, end), end,
+                  header = std::move(header)](std::string& piece) mutable {
+    piece.clear();
+    if (!header.empty()) {
+      piece.swap(header);  // the header goes alone, so an empty range is the header only
+      return true;
+    }
+    if (next >= end) return true;  // empty: the body is complete
+    const auto slice = store_.copy_samples(next, std::min(next + kSliceSamples, end));
+    // Another session started while this one was being sent: its rows are not this reply's.
+    if (!slice || slice->session_id != id || slice->samples.empty()) return false;
+    piece.reserve(slice->samples.size() * 24);
+    for (const auto& sample : slice->samples) storage::append_sample_line(piece, sample);
+    next += slice->samples.size();
+    return true;
+  };
   return reply;
 }
 

@@ -32,7 +32,7 @@ class DaemonService final : public web::Service {
   web::Reply result_with(const std::string& id, const std::optional<std::string>& format,
                          const ExportParams& params) override;
   nlohmann::json status() override;
-  web::Reply samples() override;
+  web::Reply samples(std::size_t from) override;
   web::Reply sessions() override;
   web::Reply session(const std::string& id) override;
   web::Reply session_result(const std::string& id,

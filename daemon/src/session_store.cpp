@@ -385,6 +385,13 @@ std::optional<FitSnapshot> SessionStore::copy_samples(std::size_t from, std::siz
   return FitSnapshot{std::move(id), view.copy()};
 }
 
+std::optional<SessionStore::SampleExtent> SessionStore::sample_extent() {
+  std::lock_guard lock(mutex_);
+  const Stored* s = current_locked();
+  if (s == nullptr) return std::nullopt;
+  return SampleExtent{s->id, s->samples.size()};
+}
+
 std::uint64_t SessionStore::store_result(const std::string& session_id, const json& result,
                                          const std::string& verdict) {
   std::uint64_t seq = 0;

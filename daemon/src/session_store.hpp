@@ -104,6 +104,12 @@ class SessionStore {
   // Its samples [from, to) (clamped to what it holds). Holds the lock only to take the chunk
   // pointers; the copy is made after, so a long copy does not block the I/O thread or /status.
   std::optional<FitSnapshot> copy_samples(std::size_t from, std::size_t to);
+  // The current session's id and how many samples it holds now; nullopt when there is none.
+  struct SampleExtent {
+    std::string session_id;
+    std::size_t samples = 0;
+  };
+  std::optional<SampleExtent> sample_extent();
   // Stores a fit of `session_id`'s samples; returns its result_seq (0 if the session is gone).
   std::uint64_t store_result(const std::string& session_id, const nlohmann::json& result,
                              const std::string& verdict);

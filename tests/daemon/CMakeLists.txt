@@ -33,3 +33,9 @@ add_executable(daemon_units_e2e_test units_e2e_test.cpp)
 target_link_libraries(daemon_units_e2e_test PRIVATE magcal_test_support magcal_sim magcal_protocol
   GTest::gtest_main magcal_warnings util)
 gtest_discover_tests(daemon_units_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
+
+# GET /samples?from=N: the rows from an index on, the session and next index in headers.
+add_executable(daemon_samples_e2e_test samples_e2e_test.cpp)
+target_link_libraries(daemon_samples_e2e_test PRIVATE magcal_test_support magcal_sim
+  GTest::gtest_main magcal_warnings)
+gtest_discover_tests(daemon_samples_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)

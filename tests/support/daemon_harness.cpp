@@ -108,6 +108,7 @@ HttpResult to_result(const httplib::Result& response) {
   result.status = response->status;
   result.body = response->body;
   result.content_type = response->get_header_value("Content-Type");
+  for (const auto& [name, value] : response->headers) result.headers[name] = value;
   return result;
 }
 

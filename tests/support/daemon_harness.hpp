@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <ctime>
 #include <filesystem>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -64,6 +65,7 @@ struct HttpResult {
   int status = 0;  // 0 when the connection failed
   std::string body;
   std::string content_type;
+  std::map<std::string, std::string> headers;  // reply headers as named by the server
   // The body parsed as JSON (null when it is not JSON).
   nlohmann::json json() const;
 };

@@ -237,6 +237,13 @@ inline HttpReply http(int port, const std::string& method, const std::string& pa
   return conn.read_reply();
 }
 
+inline Reply json_reply(int status, nlohmann::json body) {
+  Reply reply;
+  reply.status = status;
+  reply.body = std::move(body);
+  return reply;
+}
+
 // The Service test double: answers from a small state machine and records every call.
 class RecordingService : public Service {
  public:
@@ -254,7 +261,8 @@ class RecordingService : public Service {
     if (collecting_) return error_reply(409, "COLLECTING", "a session is collecting");
     collecting_ = true;
     ++sessions_started_;
-    return {201, {{"id", "s" + std::to_string(sessions_started_)}, {"state", "collecting"}}, {}};
+    return json_reply(201,
+                      {{"id", "s" + std::to_string(sessions_started_)}, {"state", "collecting"}});
   }
   Reply stop_session() override {
     record({"stop", nullptr, {}, {}});
@@ -262,7 +270,7 @@ class RecordingService : public Service {
     std::lock_guard lock(mutex_);
     if (!collecting_) return error_reply(409, "NOT_COLLECTING", "no session is collecting");
     collecting_ = false;
-    return {200, {{"id", "s" + std::to_string(sessions_started_)}, {"state", "stopped"}}, {}};
+    return json_reply(200, {{"id", "s" + std::to_string(sessions_started_)}, {"state", "stopped"}});
   }
   Reply fit(const nlohmann::json& body) override {
     record({"fit", body, {}, {}});
@@ -277,29 +285,47 @@ class RecordingService : public Service {
   Reply result(const std::optional<std::string>& format) override {
     record({"result", nullptr, {}, format});
     maybe_throw();
-    if (format) return {200, nullptr, "/* C export */\n", "text/x-c; charset=utf-8"};
-    return {200, {{"verdict", "good"}}, {}};
+    if (format) {
+      Reply reply;
+      reply.text = "/* C export */\n";
+      reply.content_type = "text/x-c; charset=utf-8";
+      return reply;
+    }
+    return json_reply(200, {{"verdict", "good"}});
   }
   nlohmann::json status() override {
     record({"status", nullptr, {}, {}});
     maybe_throw();
     return {{"state", "idle"}, {"seq", ++status_seq_}, {"note", "line1\nline2"}};
   }
-  Reply samples() override {
-    record({"samples", nullptr, {}, {}});
-    std::lock_guard lock(mutex_);
-    std::string csv = "x,y,z\n1,2,3\n";
-    while (csv.size() < samples_bytes_) csv += "-63,-209,-38\n";
-    return {200, nullptr, csv, "text/csv; charset=utf-8"};
+  // Streamed like the daemon's: the header, then rows in 64 KiB pieces up to samples_bytes.
+  Reply samples(std::size_t from) override {
+    record({"samples", nullptr, std::to_string(from), {}});
+    std::size_t bytes = 0;
+    {
+      std::lock_guard lock(mutex_);
+      bytes = samples_bytes_;
+    }
+    Reply reply;
+    reply.content_type = "text/csv; charset=utf-8";
+    reply.headers = {{"X-Magcal-Session", "s1"}, {"X-Magcal-Samples-Next", "1"}};
+    reply.stream = [sent = std::size_t{0}, bytes](std::string& piece) mutable {
+      piece.clear();
+      if (sent == 0) piece = "x,y,z\n1,2,3\n";
+      while (sent + piece.size() < bytes && piece.size() < 64 * 1024) piece += "-63,-209,-38\n";
+      sent += piece.size();
+      return true;
+    };
+    return reply;
   }
   Reply sessions() override {
     record({"sessions", nullptr, {}, {}});
-    return {200, {{"sessions", nlohmann::json::array()}}, {}};
+    return json_reply(200, {{"sessions", nlohmann::json::array()}});
   }
   Reply session(const std::string& id) override {
     record({"session", nullptr, id, {}});
     if (id != "s1") return error_reply(404, "NO_SESSION", "no session " + id);
-    return {200, {{"id", id}}, {}};
+    return json_reply(200, {{"id", id}});
   }
   Reply session_result(const std::string& id, const std::optional<std::string>& format) override {
     record({"session_result", nullptr, id, format});

@@ -8,6 +8,7 @@
 #include <cctype>
 #include <chrono>
 #include <condition_variable>
+#include <cstdint>
 #include <cstdio>
 #include <exception>
 #include <limits>
@@ -327,6 +328,22 @@ std::string malformed_headers(const Request& req) {
   return {};
 }
 
+// A query parameter holding a 0-based index: absent = 0; one plain decimal of at most 18 digits
+// (so it fits any size_t we run on), else nullopt ("-1", "1e3", " 1", "0x10", two of them).
+std::optional<std::size_t> sample_index(const Request& req, const char* name) {
+  if (!req.has_param(name)) return std::size_t{0};
+  if (req.get_param_value_count(name) != 1) return std::nullopt;
+  const std::string text = req.get_param_value(name);
+  if (text.empty() || text.size() > 18 ||
+      !std::all_of(text.begin(), text.end(), [](char c) { return c >= '0' && c <= '9'; })) {
+    return std::nullopt;
+  }
+  std::uint64_t value = 0;
+  for (char c : text) value = value * 10 + static_cast<std::uint64_t>(c - '0');
+  if (value > std::numeric_limits<std::size_t>::max()) return std::nullopt;
+  return static_cast<std::size_t>(value);
+}
+
 bool equal_ignoring_case(std::string_view a, std::string_view b) {
   return a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin(), [](char x, char y) {
            return std::tolower(static_cast<unsigned char>(x)) ==
@@ -525,7 +542,21 @@ bool HttpServer::Impl::origin_allowed(const Request& req, Response& res) const {
 void HttpServer::Impl::apply(const Reply& reply, Response& res) const {
   const int status = reply.status >= 100 && reply.status <= 599 ? reply.status : 500;
   res.status = status;
-  if (reply.text) {
+  for (const auto& [name, value] : reply.headers) res.set_header(name, value);
+  if (reply.stream) {
+    // Chunked: the length is not known until the last piece is made.
+    res.set_chunked_content_provider(reply.content_type.empty() ? "text/plain" : reply.content_type,
+                                     [stream = reply.stream](std::size_t, httplib::DataSink& sink) {
+                                       std::string piece;
+                                       if (!stream(piece))
+                                         return false;  // cut short: the client sees no final chunk
+                                       if (piece.empty()) {
+                                         sink.done();
+                                         return true;
+                                       }
+                                       return sink.write(piece.data(), piece.size());
+                                     });
+  } else if (reply.text) {
     res.set_content(*reply.text, reply.content_type.empty() ? "text/plain" : reply.content_type);
   } else {
     res.set_content(to_json_text(reply.body), "application/json");
@@ -616,9 +647,16 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
     case RouteId::status:
       set_json(res, 200, service.status());
       return;
-    case RouteId::samples:
-      apply(service.samples(), res);
+    case RouteId::samples: {
+      const auto from = sample_index(req, "from");
+      if (!from) {
+        set_error(res, 400, "BAD_REQUEST",
+                  "from must be a sample index: an integer from 0 to 999999999999999999");
+        return;
+      }
+      apply(service.samples(*from), res);
       return;
+    }
     case RouteId::sessions:
       apply(service.sessions(), res);
       return;

@@ -6,11 +6,14 @@
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -22,6 +25,13 @@ struct Reply {
   nlohmann::json body;              // JSON body (errors: error_body())
   std::optional<std::string> text;  // non-JSON body (CSV, C source, parameter files)
   std::string content_type = "application/json";
+  // A body too large to hold at once (a session's samples), sent chunked in bounded memory:
+  // called again and again from the worker writing the reply, each call sets `piece` to the next
+  // part; an empty piece ends the body. Returning false cuts the reply short (the client sees no
+  // final chunk). Takes the place of `text` and `body` when set.
+  using BodyStream = std::function<bool(std::string& piece)>;
+  BodyStream stream;
+  std::vector<std::pair<std::string, std::string>> headers;  // extra reply headers
 };
 
 // {"error": {"code": code, "message": message}}
@@ -39,8 +49,10 @@ class Service {
   virtual Reply verify(const nlohmann::json& body) = 0;         // POST /verify; body null if empty
   // GET /result[?format=c|ardupilot|px4]; format nullopt = JSON.
   virtual Reply result(const std::optional<std::string>& format) = 0;
-  virtual nlohmann::json status() = 0;               // GET /status, and the payload of /events
-  virtual Reply samples() = 0;                       // GET /samples: CSV "x,y,z" with a header
+  virtual nlohmann::json status() = 0;  // GET /status, and the payload of /events
+  // GET /samples[?from=N]: CSV "x,y,z" with a header, then the session's samples from index
+  // `from` (0-based) on; replies X-Magcal-Session and X-Magcal-Samples-Next (web/API.md).
+  virtual Reply samples(std::size_t from) = 0;
   virtual Reply sessions() = 0;                      // GET /sessions
   virtual Reply session(const std::string& id) = 0;  // GET /sessions/{id}
   virtual Reply session_result(const std::string& id, const std::optional<std::string>& format) = 0;
