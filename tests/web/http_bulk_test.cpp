@@ -1,6 +1,9 @@
-// Bulk replies (/samples) to clients that never read them must not hold stop(). Times are printed
-// as "[ measured ]" lines, never asserted.
+// Bulk replies (/samples, exports) against everything else: clients that ask for a large session
+// and never read must neither keep /status, /health and /metrics waiting nor hold stop(). Times
+// are printed as "[ measured ]" lines, never asserted.
 #include <sys/ioctl.h>
+
+#include <algorithm>
 
 #include "web_test_support.hpp"
 
@@ -26,6 +29,116 @@ bool wait_for(Done done, std::chrono::milliseconds timeout) {
 int bytes_waiting(int fd) {
   int n = 0;
   return ::ioctl(fd, FIONREAD, &n) == 0 ? n : 0;
+}
+
+double percentile(std::vector<double> values, double p) {
+  std::sort(values.begin(), values.end());
+  const auto rank = static_cast<std::size_t>(p * static_cast<double>(values.size() - 1) + 0.5);
+  return values[std::min(rank, values.size() - 1)];
+}
+
+std::string metric_line(int port, const std::string& name) {
+  const std::string body = http(port, "GET", "/metrics").body;
+  const auto at = body.find("\n" + name + " ");
+  if (at == std::string::npos) return "<absent>";
+  return body.substr(at + 1, body.find('\n', at + 1) - at - 1);
+}
+
+TEST_F(HttpBulkTest, DownloadsNobodyReadsLeaveStatusHealthAndMetricsAnswering) {
+  ServerOptions options;  // 8 workers, 4 of them for /events: 2 downloads at a time
+  // Longer than the test: were the downloads holding every worker, /status would wait past its
+  // deadline below instead of being freed by a write timeout.
+  options.write_timeout = 120'000ms;
+  RunningServer server(service, options);
+  service.set_samples_bytes(32 * 1024 * 1024);  // far more than 4 KiB windows and socket buffers
+  std::vector<std::unique_ptr<RawConnection>> downloads;
+  for (int i = 0; i < 8; ++i) {
+    downloads.push_back(std::make_unique<RawConnection>(server.port(), 4096));
+    downloads.back()->send(request_text("GET", "/samples"));
+  }
+  // Each download gets its status line: 200 and a stalled body, or a small 503.
+  int served = 0;
+  int refused = 0;
+  for (auto& d : downloads) {
+    ASSERT_TRUE(d->read_until(
+        [](const std::string& b) { return b.find("\r\n\r\n") != std::string::npos; }, 30'000ms));
+    const std::string& got = d->buffer();
+    if (got.rfind("HTTP/1.1 503", 0) == 0) {
+      ++refused;
+      EXPECT_NE(got.find("Retry-After: 2"), std::string::npos) << got;
+      d->read_until([](const std::string& b) { return b.find("}}") != std::string::npos; },
+                    30'000ms);
+      EXPECT_NE(got.find("TOO_MANY_DOWNLOADS"), std::string::npos) << got;
+    } else if (got.rfind("HTTP/1.1 200", 0) == 0) {
+      ++served;
+    }
+  }
+  EXPECT_EQ(served, 2);
+  EXPECT_EQ(refused, 6);
+  EXPECT_EQ(service.count("samples"), 2U) << "a refused download still asked the service";
+
+  // Polled while the two admitted downloads stay stalled: every answer comes.
+  std::vector<double> status_ms;
+  for (int round = 0; round < 40; ++round) {
+    for (const std::string path : {"/status", "/health", "/metrics"}) {
+      SCOPED_TRACE(path);
+      const auto asked = Clock::now();
+      RawConnection conn(server.port());
+      conn.send(request_text("GET", path));
+      const HttpReply reply = conn.read_reply(20'000ms);
+      ASSERT_EQ(reply.status, 200) << "no answer while downloads were not being read";
+      if (path == "/status") status_ms.push_back(ms_since(asked));
+    }
+  }
+  std::printf(
+      "[ measured ] /status during 2 stalled + 6 refused downloads: p50 %.2f ms, "
+      "p99 %.2f ms, max %.2f ms (%zu polls)\n",
+      percentile(status_ms, 0.5), percentile(status_ms, 0.99), percentile(status_ms, 1.0),
+      status_ms.size());
+  EXPECT_EQ(metric_line(server.port(), "magcal_http_bulk_replies"), "magcal_http_bulk_replies 2");
+
+  // The slots come back when the clients go: a new download is served.
+  downloads.clear();
+  EXPECT_TRUE(wait_for(
+      [&] {
+        return metric_line(server.port(), "magcal_http_bulk_replies") ==
+               "magcal_http_bulk_replies 0";
+      },
+      30'000ms));
+  service.set_samples_bytes(0);
+  const auto again = http(server.port(), "GET", "/samples");
+  EXPECT_EQ(again.status, 200);
+  EXPECT_EQ(again.body, "x,y,z\n1,2,3\n");
+}
+
+TEST_F(HttpBulkTest, ExportsShareTheDownloadLimitAndAreWrittenWhole) {
+  ServerOptions options;
+  options.max_bulk_replies = 1;
+  options.write_timeout = 120'000ms;
+  RunningServer server(service, options);
+  service.set_samples_bytes(32 * 1024 * 1024);
+  auto download = std::make_unique<RawConnection>(server.port(), 4096);
+  download->send(request_text("GET", "/samples"));
+  ASSERT_TRUE(download->read_until(
+      [](const std::string& b) { return b.find("\r\n\r\n") != std::string::npos; }, 30'000ms));
+  ASSERT_EQ(download->buffer().rfind("HTTP/1.1 200", 0), 0u);
+  const auto refused = http(server.port(), "GET", "/result?format=c");
+  EXPECT_EQ(refused.status, 503);
+  EXPECT_EQ(refused.json()["error"]["code"], "TOO_MANY_DOWNLOADS");
+  EXPECT_EQ(service.count("result"), 0U);
+  // The JSON result is no download: it is answered beside the stalled one.
+  EXPECT_EQ(http(server.port(), "GET", "/result").status, 200);
+  download.reset();
+  ASSERT_TRUE(wait_for(
+      [&] {
+        return metric_line(server.port(), "magcal_http_bulk_replies") ==
+               "magcal_http_bulk_replies 0";
+      },
+      30'000ms));
+  const auto exported = http(server.port(), "GET", "/result?format=c");
+  EXPECT_EQ(exported.status, 200);
+  EXPECT_EQ(exported.body, "/* C export */\n");
+  EXPECT_EQ(exported.header("Content-Type"), "text/x-c; charset=utf-8");
 }
 
 TEST_F(HttpBulkTest, StopResetsAReplyNobodyReads) {

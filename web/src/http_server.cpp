@@ -12,6 +12,7 @@
 #include <cstdio>
 #include <exception>
 #include <limits>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <stdexcept>
@@ -360,6 +361,8 @@ struct HttpServer::Impl {
     max_streams = options.max_event_streams != 0
                       ? std::min(options.max_event_streams, workers > 0 ? workers - 1 : 0)
                       : workers / 2;
+    const std::size_t spare = max_streams + 2 < workers ? workers - max_streams - 2 : 1;
+    max_bulk = options.max_bulk_replies != 0 ? std::min(options.max_bulk_replies, spare) : spare;
     configure();
   }
 
@@ -385,6 +388,9 @@ struct HttpServer::Impl {
                  const nlohmann::json& body);
   void serve_asset(const std::string& name, Response& res);
   void serve_events(Response& res);
+  // A bulk reply (route `id`) under the bulk limit; 503 TOO_MANY_DOWNLOADS beyond it.
+  void serve_bulk(RouteId id, const Route& route, const Request& req, Response& res);
+  Reply bulk_reply(RouteId id, const Route& route, const Request& req);
   bool authorized(const Request& req, Response& res) const;
   bool origin_allowed(const Request& req, Response& res) const;
   void apply(const Reply& reply, Response& res) const;
@@ -400,6 +406,8 @@ struct HttpServer::Impl {
   detail::ConnectionServer server;
   std::size_t max_streams = 0;
   std::atomic<std::size_t> active_streams{0};
+  std::size_t max_bulk = 1;
+  std::atomic<std::size_t> active_bulk{0};  // bulk replies being made or written
   std::array<std::atomic<std::uint64_t>, 600> status_counts{};
   int port = -1;
 
@@ -623,6 +631,12 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
 
 void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& req, Response& res,
                                  const nlohmann::json& body) {
+  const bool exported =
+      req.has_param("format") && (id == RouteId::result || id == RouteId::session_result);
+  if (id == RouteId::samples || exported) {
+    serve_bulk(id, route, req, res);
+    return;
+  }
   std::optional<std::string> format;
   if (req.has_param("format")) format = req.get_param_value("format");
   Service::ExportParams export_params;
@@ -647,16 +661,8 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
     case RouteId::status:
       set_json(res, 200, service.status());
       return;
-    case RouteId::samples: {
-      const auto from = sample_index(req, "from");
-      if (!from) {
-        set_error(res, 400, "BAD_REQUEST",
-                  "from must be a sample index: an integer from 0 to 999999999999999999");
-        return;
-      }
-      apply(service.samples(*from), res);
-      return;
-    }
+    case RouteId::samples:
+      break;  // a bulk reply, above
     case RouteId::sessions:
       apply(service.sessions(), res);
       return;
@@ -686,6 +692,55 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
       break;
   }
   set_error(res, 404, "NOT_FOUND", "no such path: " + req.path);
+}
+
+Reply HttpServer::Impl::bulk_reply(RouteId id, const Route& route, const Request& req) {
+  if (id == RouteId::samples) {
+    const auto from = sample_index(req, "from");
+    if (!from) {
+      return error_reply(400, "BAD_REQUEST",
+                         "from must be a sample index: an integer from 0 to 999999999999999999");
+    }
+    return service.samples(*from);
+  }
+  Service::ExportParams export_params;
+  for (const char* name : {"driver", "external", "orient"})
+    if (req.has_param(name)) export_params[name] = req.get_param_value(name);
+  return service.result_with(id == RouteId::session_result ? route.argument : std::string(),
+                             req.get_param_value("format"), export_params);
+}
+
+void HttpServer::Impl::serve_bulk(RouteId id, const Route& route, const Request& req,
+                                  Response& res) {
+  // Taken before the service makes anything, so a refused download costs nothing either.
+  std::size_t bulk = active_bulk.load();
+  do {
+    if (bulk >= max_bulk) {
+      set_error(res, 503, "TOO_MANY_DOWNLOADS",
+                "at most " + std::to_string(max_bulk) + " downloads at a time");
+      res.set_header("Retry-After", "2");
+      return;
+    }
+  } while (!active_bulk.compare_exchange_weak(bulk, bulk + 1));
+  // Given back when the last holder lets go: here for a reply with no body to write, else when
+  // httplib destroys the reply's content provider (written, failed or reset).
+  const std::shared_ptr<void> slot(nullptr, [this](void*) { --active_bulk; });
+  Reply reply = bulk_reply(id, route, req);
+  if (reply.status == 200 && !reply.stream && reply.text) {
+    // Written piece-wise too, so the slot is held until the client has it.
+    reply.stream = [text = std::move(*reply.text)](std::string& piece) mutable {
+      piece.swap(text);
+      text.clear();
+      return true;
+    };
+    reply.text.reset();
+  }
+  if (reply.stream) {
+    reply.stream = [slot, stream = std::move(reply.stream)](std::string& piece) {
+      return stream(piece);
+    };
+  }
+  apply(reply, res);
 }
 
 void HttpServer::Impl::serve_asset(const std::string& name, Response& res) {
@@ -778,6 +833,9 @@ std::string HttpServer::Impl::http_metrics() const {
   out += "# HELP magcal_http_event_streams Open /events streams.\n";
   out += "# TYPE magcal_http_event_streams gauge\n";
   out += "magcal_http_event_streams " + std::to_string(active_streams.load()) + "\n";
+  out += "# HELP magcal_http_bulk_replies Downloads (/samples, exports) being made or written.\n";
+  out += "# TYPE magcal_http_bulk_replies gauge\n";
+  out += "magcal_http_bulk_replies " + std::to_string(active_bulk.load()) + "\n";
   return out;
 }
 

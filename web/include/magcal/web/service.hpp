@@ -84,7 +84,11 @@ struct ServerOptions {
   std::size_t max_header_bytes = 16 * 1024;            // request line + headers, all together
   std::size_t max_header_lines = 100;                  // request line + header lines
   std::size_t max_event_streams = 0;                   // concurrent /events; 0 = worker_threads / 2
-  bool access_log = false;                             // one debug line per request on stderr
+  // Concurrent bulk replies (/samples and the ?format= exports; each holds a worker while its
+  // client reads it); 0 = what leaves two workers free beside the /events streams, at least 1.
+  // More get 503 TOO_MANY_DOWNLOADS, so /status, /health and /metrics always find a worker.
+  std::size_t max_bulk_replies = 0;
+  bool access_log = false;  // one debug line per request on stderr
 };
 
 // True for "localhost", 127.0.0.0/8 and ::1 (the hosts that may listen without a token).
