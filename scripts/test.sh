@@ -36,9 +36,7 @@ build() {  # build DIR [cmake args...]; $targets, when set, limits what is built
 if has release; then
   echo "== release: -Werror build and every test"
   build build/ci -DCMAKE_BUILD_TYPE=RelWithDebInfo
-  # until-pass:2 — a stopgap while a replug race seen only in full loaded runs is found (see
-  # tests/daemon/CMakeLists.txt); a test that fails twice still fails the stage.
-  ctest --test-dir build/ci --output-on-failure -j "$jobs" --timeout 600 -LE systemd --repeat until-pass:2
+  ctest --test-dir build/ci --output-on-failure -j "$jobs" --timeout 600 -LE systemd
   # hil: the build above made the bridge firmware with Debian's avr-gcc (tests/hil) and ctest
   # ran it in simavr (label hil); the default build's flash/RAM, for the log.
   make -s -C firmware OUT="$root/build/ci/firmware/default"
@@ -48,8 +46,7 @@ if has asan; then
   echo "== asan: the suite under AddressSanitizer + UndefinedBehaviorSanitizer"
   build build/asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_SANITIZE=ON -DMAGCAL_BUILD_BENCH=OFF
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
-    ctest --test-dir build/asan --output-on-failure -j "$jobs" --timeout 900 -LE "no_sanitizer|systemd" \
-      --repeat until-pass:2
+    ctest --test-dir build/asan --output-on-failure -j "$jobs" --timeout 900 -LE "no_sanitizer|systemd"
 fi
 
 if has tsan; then

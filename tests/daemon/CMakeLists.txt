@@ -5,9 +5,7 @@ set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(daemon_e2e_test e2e_test.cpp)
 target_link_libraries(daemon_e2e_test PRIVATE magcal_test_support magcal_sim magcal_protocol
   GTest::gtest_main magcal_warnings util)
-# RUN_SERIAL: the unplug/replug cases lost a replug on a fully loaded CI run while passing alone
-# and under CPU load; the cause is not found yet, so they do not share the machine.
-gtest_discover_tests(daemon_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
+gtest_discover_tests(daemon_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 
 add_executable(daemon_unit_test unit_test.cpp)
 target_link_libraries(daemon_unit_test PRIVATE magcald_core GTest::gtest_main magcal_warnings)

@@ -259,7 +259,11 @@ TEST(Daemon, UnplugIsSeenAtOnceCostsNoCpuAndReplugResumesTheSession) {
   bridge.send(*pty, 200);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 200; }, 10s));
 
-  pty->close_master();  // the cable is pulled
+  // The cable is pulled: udev removes the by-id link, the tty goes. The link goes first: left
+  // pointing at the dead /dev/pts/N, a retry would open whatever pty the kernel hands that
+  // number to next (another test's, in a parallel run) and the frames below would be lost.
+  fs::remove(link);
+  pty->close_master();
   EXPECT_TRUE(wait_until([&] { return !connected(*daemon); }, 2s))
       << "still connected 2 s after the unplug";
   const json down = daemon->status();
@@ -270,11 +274,9 @@ TEST(Daemon, UnplugIsSeenAtOnceCostsNoCpuAndReplugResumesTheSession) {
   EXPECT_LT(cpu_used, 0.2) << "the daemon spins while the device is away";
   EXPECT_EQ(daemon->get("/health").status, 200);  // HTTP keeps answering
 
-  // Replug: a new pty appears at the same path (the udev symlink is repointed).
+  // Replug: a new pty appears and udev links it at the same path.
   pty = std::make_unique<PtyPair>();
-  const fs::path temp_link = dir.path() / "bridge.new";
-  fs::create_symlink(pty->slave_path(), temp_link);
-  fs::rename(temp_link, link);
+  fs::create_symlink(pty->slave_path(), link);
   ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 5s)) << daemon->log_text();
   bridge.send(*pty, 100);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 300; }, 10s))

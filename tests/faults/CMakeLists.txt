@@ -20,7 +20,7 @@ gtest_discover_tests(magcal_fault_tests DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 
 # 100 replugs and 20 kill -9 rounds: 15-60 s each.
 magcal_fault_test(magcal_fault_slow_tests replug_test.cpp kill9_test.cpp)
 gtest_discover_tests(magcal_fault_slow_tests DISCOVERY_TIMEOUT 30
-  PROPERTIES LABELS slow TIMEOUT 300 RUN_SERIAL TRUE)  # see tests/daemon: replug under load
+  PROPERTIES LABELS slow TIMEOUT 300)
 
 # Permission faults: only an unprivileged user gets EACCES, so the whole binary runs as nobody
 # (CI runs as root). One ctest test; the gtest filter lists each case in the output.

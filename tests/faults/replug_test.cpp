@@ -1,5 +1,5 @@
-// 100 unplug/replug cycles: the device path is a symlink (as udev's /dev/serial/by-id link) that
-// is repointed to a fresh pty pair each cycle; closing the old master is the pulled cable.
+// 100 unplug/replug cycles: the device path is a symlink (as udev's /dev/serial/by-id link),
+// removed with the pulled cable (closing the old master) and made again to a fresh pty pair.
 // Every cycle must resume collection into the same session, and afterwards the daemon must hold
 // the same number of fds (exactly one pty: the current one) and about the same memory.
 #include "fault_support.hpp"
@@ -16,19 +16,11 @@ constexpr int kWarmUpCycles = 3;  // first allocations of the reconnect path hap
 // over the cycles even without its quarantine); the exit's leak check covers that build.
 constexpr std::size_t kRssGrowthLimitKb = kUnderAsan ? 32768 : 2048;
 
-// Replaces `link` by a symlink to `target` atomically (rename over it), as udev does.
-void repoint(const fs::path& link, const std::string& target) {
-  const fs::path temp = link.string() + ".new";
-  fs::remove(temp);
-  fs::create_symlink(target, temp);
-  fs::rename(temp, link);
-}
-
 TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
   TempDir dir("magcal-replug");
   const fs::path link = dir.path() / "bridge";
   auto pty = std::make_unique<PtyPair>();
-  repoint(link, pty->slave_path());
+  fs::create_symlink(pty->slave_path(), link);
   auto daemon = daemon_on(link.string(), {"--reconnect-max", "0.2"}, {}, rss_measuring_env());
   const auto started = daemon->post("/start");
   ASSERT_EQ(started.status, 201) << started.body;
@@ -39,11 +31,15 @@ TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
   std::uint64_t cycles_done = 0;
   // One cycle: unplug, see it, replug at the same path, see it, stream, see the samples.
   auto cycle = [&]() -> ::testing::AssertionResult {
+    // As udev on a remove event: the link goes with the tty. The link first: a retry through a
+    // link to the dead /dev/pts/N would open whichever pty gets that number next (another
+    // test's, in a parallel run).
+    fs::remove(link);
     pty->close_master();
     if (!wait_until([&] { return !connected(*daemon); }, 2s))
       return ::testing::AssertionFailure() << "unplug not seen within 2 s";
     pty = std::make_unique<PtyPair>();
-    repoint(link, pty->slave_path());
+    fs::create_symlink(pty->slave_path(), link);
     if (!wait_until([&] { return connected(*daemon); }, 3s))
       return ::testing::AssertionFailure() << "replug not seen within 3 s";
     bridge.send(*pty, kFramesPerCycle);
