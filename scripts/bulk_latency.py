@@ -161,16 +161,23 @@ def main():
                 c.join()
             rss_done.set()
             watcher.join()
+            print(f"{args.clients} '{args.mode}' downloads of /samples, /status polled "
+                  f"{len(latencies)} times, {unanswered} unanswered within {args.timeout:.0f} s")
+            if latencies:
+                print(f"/status ms: p50 {percentile(latencies, 0.5):.2f}  "
+                      f"p99 {percentile(latencies, 0.99):.2f}  max {max(latencies):.2f}")
+            print(f"daemon RSS: {rss_before / 1024:.1f} MiB before, "
+                  f"{rss_max / 1024:.1f} MiB at most during")
         finally:
+            asked = time.monotonic()
             daemon.send_signal(signal.SIGTERM)
-            daemon.wait(timeout=30)
-
-    print(f"{args.clients} '{args.mode}' downloads of /samples, /status polled {len(latencies)} "
-          f"times, {unanswered} unanswered within {args.timeout:.0f} s")
-    if latencies:
-        print(f"/status ms: p50 {percentile(latencies, 0.5):.2f}  p99 {percentile(latencies, 0.99):.2f}"
-              f"  max {max(latencies):.2f}")
-    print(f"daemon RSS: {rss_before / 1024:.1f} MiB before, {rss_max / 1024:.1f} MiB at most during")
+            try:
+                daemon.wait(timeout=60)
+                print(f"SIGTERM after the downloads: exited in {time.monotonic() - asked:.2f} s")
+            except subprocess.TimeoutExpired:
+                daemon.kill()
+                daemon.wait()
+                print("SIGTERM after the downloads: still running after 60 s, killed")
 
 
 if __name__ == "__main__":
