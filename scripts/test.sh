@@ -51,7 +51,9 @@ fi
 
 if has tsan; then
   echo "== tsan: web and daemon tests under ThreadSanitizer"
-  targets="magcal_web_tests daemon_unit_test daemon_e2e_test magcald magcal-sim" \
+  # Every test binary of tests/daemon: one not built is a failing <name>_NOT_BUILT test.
+  targets="magcal_web_tests daemon_unit_test daemon_e2e_test daemon_units_e2e_test \
+    daemon_samples_e2e_test magcald magcal-sim" \
     build build/tsan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_TSAN=ON -DMAGCAL_BUILD_BENCH=OFF
   # SlowReaderCannotHoldAWorker times a 32 MB reply against a slow reader; at TSan's speed the
   # server cannot build it within the reader's 10 s (the release and asan stages run it).
