@@ -55,12 +55,10 @@ if has tsan; then
   targets="magcal_web_tests daemon_unit_test daemon_e2e_test daemon_units_e2e_test \
     daemon_samples_e2e_test magcald magcal-sim" \
     build build/tsan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_TSAN=ON -DMAGCAL_BUILD_BENCH=OFF
-  # SlowReaderCannotHoldAWorker times a 32 MB reply against a slow reader; at TSan's speed the
-  # server cannot build it within the reader's 10 s (the release and asan stages run it).
   for area in web daemon; do
     TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1 \
       ctest --test-dir "build/tsan/tests/$area" --output-on-failure -j "$jobs" --timeout 900 \
-      -LE no_sanitizer -E '^(daemon_install_layout|HttpAbuseTest.SlowReaderCannotHoldAWorker)$'
+      -LE no_sanitizer -E '^daemon_install_layout$'
   done
 fi
 
