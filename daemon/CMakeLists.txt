@@ -29,8 +29,14 @@ target_compile_definitions(magcald_core PUBLIC MAGCAL_VERSION="${PROJECT_VERSION
 
 # Asio 1.18's scheduler trips g++ 12's -Wnull-dereference once inlined at -O2 (a middle-end
 # warning, so the system-header exemption does not catch it); only the files using Asio opt out.
+set(MAGCAL_ASIO_FILE_OPTIONS -Wno-null-dereference)
+if(MAGCAL_TSAN)
+  # Asio's fenced blocks use atomic_thread_fence, which g++ 12 warns TSan does not model
+  # (-Wtsan): kept as a warning, since the daemon runs Asio on its one I/O thread.
+  list(APPEND MAGCAL_ASIO_FILE_OPTIONS -Wno-error=tsan)
+endif()
 set_source_files_properties(src/device_reader.cpp src/sim_bridge.cpp src/main.cpp
-  PROPERTIES COMPILE_OPTIONS "-Wno-null-dereference")
+  PROPERTIES COMPILE_OPTIONS "${MAGCAL_ASIO_FILE_OPTIONS}")
 
 add_executable(magcald src/main.cpp)
 target_link_libraries(magcald PRIVATE magcald_core magcal_warnings)
