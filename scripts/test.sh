@@ -36,9 +36,7 @@ build() {  # build DIR [cmake args...]; $targets, when set, limits what is built
 if has release; then
   echo "== release: -Werror build and every test"
   build build/ci -DCMAKE_BUILD_TYPE=RelWithDebInfo
-  # until-pass:2 — a stopgap while a replug race seen only in full loaded runs is found (see
-  # tests/daemon/CMakeLists.txt); a test that fails twice still fails the stage.
-  ctest --test-dir build/ci --output-on-failure -j "$jobs" --timeout 600 -LE systemd --repeat until-pass:2
+  ctest --test-dir build/ci --output-on-failure -j "$jobs" --timeout 600 -LE systemd
   # hil: the build above made the bridge firmware with Debian's avr-gcc (tests/hil) and ctest
   # ran it in simavr (label hil); the default build's flash/RAM, for the log.
   make -s -C firmware OUT="$root/build/ci/firmware/default"
@@ -48,20 +46,19 @@ if has asan; then
   echo "== asan: the suite under AddressSanitizer + UndefinedBehaviorSanitizer"
   build build/asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_SANITIZE=ON -DMAGCAL_BUILD_BENCH=OFF
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
-    ctest --test-dir build/asan --output-on-failure -j "$jobs" --timeout 900 -LE "no_sanitizer|systemd" \
-      --repeat until-pass:2
+    ctest --test-dir build/asan --output-on-failure -j "$jobs" --timeout 900 -LE "no_sanitizer|systemd"
 fi
 
 if has tsan; then
   echo "== tsan: web and daemon tests under ThreadSanitizer"
-  targets="magcal_web_tests daemon_unit_test daemon_e2e_test magcald magcal-sim" \
+  # Every test binary of tests/daemon: one not built is a failing <name>_NOT_BUILT test.
+  targets="magcal_web_tests daemon_unit_test daemon_e2e_test daemon_units_e2e_test \
+    daemon_samples_e2e_test magcald magcal-sim" \
     build build/tsan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_TSAN=ON -DMAGCAL_BUILD_BENCH=OFF
-  # SlowReaderCannotHoldAWorker times a 32 MB reply against a slow reader; at TSan's speed the
-  # server cannot build it within the reader's 10 s (the release and asan stages run it).
   for area in web daemon; do
     TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1 \
       ctest --test-dir "build/tsan/tests/$area" --output-on-failure -j "$jobs" --timeout 900 \
-      -LE no_sanitizer -E '^(daemon_install_layout|HttpAbuseTest.SlowReaderCannotHoldAWorker)$'
+      -LE no_sanitizer -E '^daemon_install_layout$'
   done
 fi
 

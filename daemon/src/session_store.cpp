@@ -315,6 +315,13 @@ std::optional<FitSnapshot> SessionStore::copy_samples(std::size_t from, std::siz
   return FitSnapshot{std::move(id), view.copy()};
 }
 
+std::optional<SessionStore::SampleExtent> SessionStore::sample_extent() {
+  std::lock_guard lock(mutex_);
+  const Stored* s = current_locked();
+  if (s == nullptr) return std::nullopt;
+  return SampleExtent{s->id, s->samples.size()};
+}
+
 std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
                                                          std::string* error) {
   fs::path file;

@@ -100,6 +100,12 @@ class SessionStore {
   // Its samples [from, to) (clamped to what it holds). Holds the lock only to take the chunk
   // pointers; the copy is made after, so a long copy does not block the I/O thread or /status.
   std::optional<FitSnapshot> copy_samples(std::size_t from, std::size_t to);
+  // The current session's id and how many samples it holds now; nullopt when there is none.
+  struct SampleExtent {
+    std::string session_id;
+    std::size_t samples = 0;
+  };
+  std::optional<SampleExtent> sample_extent();
   // The samples of session `id`: from memory for the newest session, else read from its
   // samples.csv (outside the lock). nullopt for an unknown id or an unreadable file (`error`
   // says which, when given).

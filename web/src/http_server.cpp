@@ -8,9 +8,11 @@
 #include <cctype>
 #include <chrono>
 #include <condition_variable>
+#include <cstdint>
 #include <cstdio>
 #include <exception>
 #include <limits>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <stdexcept>
@@ -338,6 +340,22 @@ std::string malformed_headers(const Request& req) {
   return {};
 }
 
+// A query parameter holding a 0-based index: absent = 0; one plain decimal of at most 18 digits
+// (so it fits any size_t we run on), else nullopt ("-1", "1e3", " 1", "0x10", two of them).
+std::optional<std::size_t> sample_index(const Request& req, const char* name) {
+  if (!req.has_param(name)) return std::size_t{0};
+  if (req.get_param_value_count(name) != 1) return std::nullopt;
+  const std::string text = req.get_param_value(name);
+  if (text.empty() || text.size() > 18 ||
+      !std::all_of(text.begin(), text.end(), [](char c) { return c >= '0' && c <= '9'; })) {
+    return std::nullopt;
+  }
+  std::uint64_t value = 0;
+  for (char c : text) value = value * 10 + static_cast<std::uint64_t>(c - '0');
+  if (value > std::numeric_limits<std::size_t>::max()) return std::nullopt;
+  return static_cast<std::size_t>(value);
+}
+
 bool equal_ignoring_case(std::string_view a, std::string_view b) {
   return a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin(), [](char x, char y) {
            return std::tolower(static_cast<unsigned char>(x)) ==
@@ -354,6 +372,8 @@ struct HttpServer::Impl {
     max_streams = options.max_event_streams != 0
                       ? std::min(options.max_event_streams, workers > 0 ? workers - 1 : 0)
                       : workers / 2;
+    const std::size_t spare = max_streams + 2 < workers ? workers - max_streams - 2 : 1;
+    max_bulk = options.max_bulk_replies != 0 ? std::min(options.max_bulk_replies, spare) : spare;
     configure();
   }
 
@@ -379,6 +399,9 @@ struct HttpServer::Impl {
                  const nlohmann::json& body);
   void serve_asset(const std::string& name, Response& res);
   void serve_events(Response& res);
+  // A bulk reply (route `id`) under the bulk limit; 503 TOO_MANY_DOWNLOADS beyond it.
+  void serve_bulk(RouteId id, const Route& route, const Request& req, Response& res);
+  Reply bulk_reply(RouteId id, const Route& route, const Request& req);
   bool authorized(const Request& req, Response& res) const;
   bool origin_allowed(const Request& req, Response& res) const;
   void apply(const Reply& reply, Response& res) const;
@@ -401,6 +424,8 @@ struct HttpServer::Impl {
   detail::ConnectionServer server;
   std::size_t max_streams = 0;
   std::atomic<std::size_t> active_streams{0};
+  std::size_t max_bulk = 1;
+  std::atomic<std::size_t> active_bulk{0};  // bulk replies being made or written
   std::array<std::atomic<std::uint64_t>, 600> status_counts{};
   int port = -1;
 
@@ -543,7 +568,21 @@ bool HttpServer::Impl::origin_allowed(const Request& req, Response& res) const {
 void HttpServer::Impl::apply(const Reply& reply, Response& res) const {
   const int status = reply.status >= 100 && reply.status <= 599 ? reply.status : 500;
   res.status = status;
-  if (reply.text) {
+  for (const auto& [name, value] : reply.headers) res.set_header(name, value);
+  if (reply.stream) {
+    // Chunked: the length is not known until the last piece is made.
+    res.set_chunked_content_provider(reply.content_type.empty() ? "text/plain" : reply.content_type,
+                                     [stream = reply.stream](std::size_t, httplib::DataSink& sink) {
+                                       std::string piece;
+                                       if (!stream(piece))
+                                         return false;  // cut short: the client sees no final chunk
+                                       if (piece.empty()) {
+                                         sink.done();
+                                         return true;
+                                       }
+                                       return sink.write(piece.data(), piece.size());
+                                     });
+  } else if (reply.text) {
     res.set_content(*reply.text, reply.content_type.empty() ? "text/plain" : reply.content_type);
   } else {
     res.set_content(to_json_text(reply.body), "application/json");
@@ -610,6 +649,12 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
 
 void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& req, Response& res,
                                  const nlohmann::json& body) {
+  const bool exported =
+      req.has_param("format") && (id == RouteId::result || id == RouteId::session_result);
+  if (id == RouteId::samples || exported) {
+    serve_bulk(id, route, req, res);
+    return;
+  }
   std::optional<std::string> format;
   if (req.has_param("format")) format = req.get_param_value("format");
   Service::ExportParams export_params;
@@ -644,8 +689,7 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
       set_json(res, 200, service.status());
       return;
     case RouteId::samples:
-      apply(service.samples(), res);
-      return;
+      break;  // a bulk reply, above
     case RouteId::sessions:
       apply(service.sessions(), res);
       return;
@@ -681,6 +725,55 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
       break;
   }
   set_error(res, 404, "NOT_FOUND", "no such path: " + req.path);
+}
+
+Reply HttpServer::Impl::bulk_reply(RouteId id, const Route& route, const Request& req) {
+  if (id == RouteId::samples) {
+    const auto from = sample_index(req, "from");
+    if (!from) {
+      return error_reply(400, "BAD_REQUEST",
+                         "from must be a sample index: an integer from 0 to 999999999999999999");
+    }
+    return service.samples(*from);
+  }
+  Service::ExportParams export_params;
+  for (const char* name : {"driver", "external", "orient"})
+    if (req.has_param(name)) export_params[name] = req.get_param_value(name);
+  return service.result_with(id == RouteId::session_result ? route.argument : std::string(),
+                             req.get_param_value("format"), export_params);
+}
+
+void HttpServer::Impl::serve_bulk(RouteId id, const Route& route, const Request& req,
+                                  Response& res) {
+  // Taken before the service makes anything, so a refused download costs nothing either.
+  std::size_t bulk = active_bulk.load();
+  do {
+    if (bulk >= max_bulk) {
+      set_error(res, 503, "TOO_MANY_DOWNLOADS",
+                "at most " + std::to_string(max_bulk) + " downloads at a time");
+      res.set_header("Retry-After", "2");
+      return;
+    }
+  } while (!active_bulk.compare_exchange_weak(bulk, bulk + 1));
+  // Given back when the last holder lets go: here for a reply with no body to write, else when
+  // httplib destroys the reply's content provider (written, failed or reset).
+  const std::shared_ptr<void> slot(nullptr, [this](void*) { --active_bulk; });
+  Reply reply = bulk_reply(id, route, req);
+  if (reply.status == 200 && !reply.stream && reply.text) {
+    // Written piece-wise too, so the slot is held until the client has it.
+    reply.stream = [text = std::move(*reply.text)](std::string& piece) mutable {
+      piece.swap(text);
+      text.clear();
+      return true;
+    };
+    reply.text.reset();
+  }
+  if (reply.stream) {
+    reply.stream = [slot, stream = std::move(reply.stream)](std::string& piece) {
+      return stream(piece);
+    };
+  }
+  apply(reply, res);
 }
 
 void HttpServer::Impl::serve_asset(const std::string& name, Response& res) {
@@ -756,6 +849,8 @@ std::string HttpServer::Impl::http_metrics() const {
   out.metric("http_idle_closed_total", "counter", "Keep-alive connections closed when idle.",
              c.idle_closed.load());
   out.metric("http_event_streams", "gauge", "Open /events streams.", active_streams.load());
+  out.metric("http_bulk_replies", "gauge", "Downloads (/samples, exports) being made or written.",
+             active_bulk.load());
   return out.str();
 }
 
