@@ -1,0 +1,28 @@
+// Canvas helpers shared by the coverage map and the plots.
+
+// Sizes the canvas backing store to its CSS size times the pixel ratio.
+export function prepare(canvas) {
+  const width = canvas.clientWidth;
+  const height = canvas.clientHeight;
+  if (!width || !height) return null;
+  const ratio = window.devicePixelRatio || 1;
+  const pw = Math.round(width * ratio);
+  const ph = Math.round(height * ratio);
+  if (canvas.width !== pw || canvas.height !== ph) {
+    canvas.width = pw;
+    canvas.height = ph;
+  }
+  const ctx = canvas.getContext('2d');
+  ctx.setTransform(ratio, 0, 0, ratio, 0, 0);
+  ctx.clearRect(0, 0, width, height);
+  canvas.logical = { width, height };
+  return ctx;
+}
+
+export function emptyNote(ctx, width, height, text) {
+  ctx.fillStyle = '#98a2b3';
+  ctx.font = '13px system-ui, sans-serif';
+  ctx.textAlign = 'center';
+  ctx.textBaseline = 'middle';
+  ctx.fillText(text, width / 2, height / 2);
+}

@@ -1,0 +1,51 @@
+// Small DOM and number helpers shared by the page's modules.
+
+export const $ = (id) => document.getElementById(id);
+
+// Six significant digits (three for ± values): the browser test compares these strings with
+// /result, to the precision printed.
+export function fmt(value, digits = 6) {
+  if (typeof value !== 'number' || !Number.isFinite(value)) return '—';
+  if (value === 0) return '0';
+  const magnitude = Math.abs(value);
+  if (magnitude >= 1e-3 && magnitude < 1e6) return value.toPrecision(digits);
+  return value.toExponential(digits - 1);
+}
+
+// Two or three significant digits, for axis scales.
+export function fmtShort(value) {
+  const magnitude = Math.abs(value);
+  if (magnitude >= 100) return value.toFixed(0);
+  if (magnitude >= 1) return value.toPrecision(3);
+  return value.toPrecision(2);
+}
+
+// "hh:mm:ss" of a Date, local time (what the operator's clock shows).
+export function clockTime(date) {
+  return date.toLocaleTimeString('en-GB', { hour12: false });
+}
+
+export function setText(id, text) {
+  const el = $(id);
+  if (el && el.textContent !== text) el.textContent = text;
+}
+
+export function escapeHtml(text) {
+  return String(text).replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
+}
+
+// First defined value among the dotted paths (tolerates small differences in the JSON).
+export function pick(object, ...paths) {
+  for (const path of paths) {
+    let node = object;
+    for (const key of path.split('.')) {
+      node = node == null ? undefined : node[key];
+    }
+    if (node !== undefined && node !== null) return node;
+  }
+  return undefined;
+}
+
+export function sleep(ms) {
+  return new Promise((resolve) => setTimeout(resolve, ms));
+}

@@ -1,0 +1,104 @@
+// What the page says about the daemon and its session: the state, the device, the counters, the
+// connection, and which buttons may be pressed. While the daemon is unreachable nothing here may
+// look live: every live figure is marked stale (greyed, data-stale), the device is unknown, the
+// banner says since when, and the buttons are disabled.
+import { $, clockTime, escapeHtml, setText } from './format.js';
+
+export function renderStatus(status) {
+  setText('version', status.version ? `v${status.version}` : '');
+  renderDevice(status.device || {});
+  const session = status.session;
+  setText('state', status.state || '—');
+  setText('session-id', session ? `${session.id}${session.label ? ` (${session.label})` : ''}` : '—');
+  setText('samples', session ? String(session.samples) : '—');
+  setText('rate', session && typeof session.rate_hz === 'number' ? session.rate_hz.toFixed(1) : '—');
+  setText('stop-reason', session && session.stop_reason ? session.stop_reason : '—');
+  renderCounters(status.counters || {});
+}
+
+function renderDevice(device) {
+  const el = $('device');
+  let state;
+  let text;
+  if (!device.connected) {
+    state = 'false';
+    text = `device disconnected${device.error ? `: ${device.error}` : ''}`;
+  } else if (device.stale) {
+    state = 'stale';
+    text = `device stale (${device.path || '?'})`;
+  } else {
+    state = 'true';
+    text = `device ${device.path || ''}${device.chip ? ` · ${device.chip}` : ''}`;
+  }
+  el.dataset.connected = state;
+  if (el.textContent !== text) el.textContent = text;
+  const age = device.last_frame_age_s;
+  setText('frame-age', typeof age === 'number' ? `${(age * 1000).toFixed(0)} ms ago` : '—');
+}
+
+function renderCounters(counters) {
+  const list = $('counters');
+  const html = Object.entries(counters)
+                   .map(([name, value]) => `<dt>${escapeHtml(name.replaceAll('_', ' '))}</dt><dd id="counter-${escapeHtml(name)}">${Number(value)}</dd>`)
+                   .join('');
+  if (list.dataset.html !== html) {
+    list.innerHTML = html;
+    list.dataset.html = html;
+  }
+}
+
+let countdown = 0;  // interval updating "retrying in N s"
+
+// conn: {state: 'live'} or {state: 'down', since: Date, retryAt: Date}.
+export function renderConnection(conn) {
+  const down = conn.state === 'down';
+  document.body.dataset.connection = conn.state;
+  for (const el of document.querySelectorAll('.live')) {
+    if (down) el.dataset.stale = 'true';
+    else delete el.dataset.stale;
+  }
+  const stream = $('stream');
+  const banner = $('conn-banner');
+  clearInterval(countdown);
+  if (!down) {
+    stream.dataset.state = 'live';
+    stream.textContent = 'live';
+    banner.hidden = true;
+    banner.textContent = '';
+    return;
+  }
+  stream.dataset.state = 'down';
+  stream.textContent = 'unreachable';
+  // What the daemon last said about the device may no longer be true.
+  const device = $('device');
+  device.dataset.connected = 'unknown';
+  device.textContent = 'device ?';
+  setText('frame-age', '—');
+  const since = `Daemon unreachable since ${clockTime(conn.since)}`;
+  const tell = () => {
+    const seconds = Math.max(0, Math.ceil((conn.retryAt - Date.now()) / 1000));
+    setText('stream', `unreachable · retry in ${seconds} s`);
+  };
+  if (banner.hidden || !banner.textContent.startsWith(since)) {
+    banner.textContent = `${since}; the figures below are as they were then.`;
+  }
+  banner.dataset.since = conn.since.toISOString();
+  banner.hidden = false;
+  tell();
+  countdown = setInterval(tell, 1000);
+}
+
+// Buttons that act on the daemon: enabled only while it is reachable, nothing is in flight, and
+// the state allows the action.
+export function renderButtons(status, reachable, busy) {
+  const session = status ? status.session : null;
+  const collecting = status && status.state === 'collecting';
+  const blocked = !reachable || busy || !status;
+  $('start').disabled = blocked || collecting;
+  $('stop').disabled = blocked || !collecting;
+  $('fit').disabled = blocked || !session;
+  for (const link of document.querySelectorAll('a.download')) {
+    if (blocked) link.setAttribute('aria-disabled', 'true');
+    else link.removeAttribute('aria-disabled');
+  }
+}
