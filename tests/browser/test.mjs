@@ -5,7 +5,11 @@
 //
 // Part 1 (no token): the page loads and streams status; Start fills the coverage map while
 // collecting; Stop and Fit from the page work; the plots draw min(samples, cap) points; the
-// result on the page equals GET /result; the downloads equal the exports; an API error is shown.
+// result on the page equals GET /result; the downloads equal the exports; an API error is shown;
+// a new session after a result labels the old result as another session's and never applies it,
+// and a fit while collecting is preliminary.
+// Part 3 (restart): the daemon stopped and started again with the page open — everything live is
+// marked stale at once, buttons disabled, retries back off, and all is live again afterwards.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots go to DIR.
 import { spawn } from 'node:child_process';
@@ -80,25 +84,32 @@ setTimeout(() => {
   process.exit(1);  // playwright kills the browser it launched when node exits
 }, HARD_LIMIT_MS).unref();
 
-async function startDaemon(name, extraArgs = []) {
-  const stateDir = fs.mkdtempSync(path.join(os.tmpdir(), `magcal-browser-${name}-`));
-  cleanups.push(() => fs.rmSync(stateDir, { recursive: true, force: true }));
-  const port = await freePort();
+// Starts magcald on its simulator. `again` ({port, stateDir} of a daemon that was stopped)
+// restarts it on the same port and state dir, as systemd would. Returns {base, port, stateDir,
+// stop(signal)}; stop() resolves once the process has exited.
+async function startDaemon(name, extraArgs = [], again = null) {
+  const stateDir = again ? again.stateDir : fs.mkdtempSync(path.join(os.tmpdir(), `magcal-browser-${name}-`));
+  if (!again) cleanups.push(() => fs.rmSync(stateDir, { recursive: true, force: true }));
+  const port = again ? again.port : await freePort();
   const args = ['--device', `sim:rate=${SIM_RATE_HZ}`, '--listen', `127.0.0.1:${port}`,
                 '--state-dir', stateDir, ...extraArgs.map((a) => a.replace('{state}', stateDir))];
-  const log = fs.openSync(path.join(outDir, `magcald-${name}.log`), 'w');
+  const log = fs.openSync(path.join(outDir, `magcald-${name}${again ? '-again' : ''}.log`), 'w');
   const child = spawn(magcald, args, { stdio: ['ignore', log, log] });
   daemons.push(child);
   let exited = null;
-  child.on('exit', (code, signal) => {
+  const exit = new Promise((resolve) => child.on('exit', (code, signal) => {
     exited = { code, signal };
-  });
-  cleanups.push(async () => {
-    if (exited) return;
-    child.kill('SIGTERM');
-    for (let i = 0; i < 50 && !exited; i++) await sleep(100);
-    if (!exited) child.kill('SIGKILL');
-  });
+    resolve(exited);
+  }));
+  const stop = async (signal = 'SIGTERM') => {
+    if (exited) return exited;
+    child.kill(signal);
+    const timer = setTimeout(() => child.kill('SIGKILL'), 10000);
+    const how = await exit;
+    clearTimeout(timer);
+    return how;
+  };
+  cleanups.push(() => stop());
   const base = `http://127.0.0.1:${port}`;
   await waitFor(`magcald (${name}) to answer /health`, async () => {
     if (exited) throw new Error(`magcald exited early: ${JSON.stringify(exited)}; see magcald-${name}.log`);
@@ -109,7 +120,7 @@ async function startDaemon(name, extraArgs = []) {
       return false;
     }
   }, 15000, 100);
-  return { base, stateDir };
+  return { base, port, stateDir, stop };
 }
 
 async function apiJson(base, pathname, headers = {}) {
@@ -338,11 +349,15 @@ async function openBrowser() {
   return context;
 }
 
-function watchPage(page, tag) {
+// Collects page errors, console errors and requests leaving the rig. `allowRefused`: the
+// browser's own console lines for a daemon that is down (the restart part) are expected.
+function watchPage(page, tag, allowRefused = false) {
   const problems = [];
+  const expected = allowRefused ? /status of (401|404|409)|net::ERR_(CONNECTION_REFUSED|CONNECTION_RESET|EMPTY_RESPONSE|INCOMPLETE_CHUNKED_ENCODING)/
+                                : /status of (401|404|409)/;
   page.on('pageerror', (error) => problems.push(`${tag} page error: ${error.message}`));
   page.on('console', (message) => {
-    if (message.type() === 'error' && !/status of (401|404|409)/.test(message.text())) {
+    if (message.type() === 'error' && !expected.test(message.text())) {
       problems.push(`${tag} console error: ${message.text()}`);
     }
   });
@@ -413,7 +428,127 @@ async function partOpen(context) {
   await waitFor('the error message', async () => !(await page.locator('#error').isHidden()), 5000);
   const error = await text(page, '#error');
   check(/stop: \S+: ./.test(error), `API error is shown on the page ("${error}")`);
+
+  await newSessionAfterResult(page, base, result);
   check(problems.length === 0, 'no page errors, console errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+}
+
+// A new session after a result: the old result is labelled as another session's and is not
+// applied to the new samples; a fit while collecting is preliminary; a fit after Stop on all the
+// samples is the session's own.
+async function newSessionAfterResult(page, base, oldResult) {
+  const old = await apiJson(base, '/status');
+  const oldSession = old.latest_result.session_id;
+  await page.click('#start');
+  await waitFor('the new session', async () => (await text(page, '#state')) === 'collecting');
+  check(await page.locator('#error').isHidden(), 'new session: the error about the old state is gone once the state changed');
+  const fresh = await apiJson(base, '/status');
+  check(fresh.session.id !== oldSession, `new session: a new session id (${fresh.session.id}, was ${oldSession})`);
+  await waitFor('the old result to be labelled', async () => (await data(page, '#result-card', 'binding')) === 'other');
+  const note = await text(page, '#result-binding');
+  check(note.includes(oldSession) && note.includes(fresh.session.id),
+        `new session: the shown result is labelled as session ${oldSession}'s ("${note}")`);
+  check(await data(page, '#verdict', 'verdict') === oldResult.quality.verdict,
+        'new session: the old verdict stays visible, under that label');
+  await waitFor('new samples in the raw plot', async () => Number(await data(page, '#raw-3d', 'points')) > 0);
+  await sleep(600);  // a few status ticks: the binding must hold, not flicker
+  const calPoints = await page.locator('canvas[id^="cal-"]').evaluateAll((els) => els.map((el) => Number(el.dataset.points)));
+  check(calPoints.every((n) => n === 0) && await data(page, '#result-card', 'binding') === 'other',
+        `new session: the old K, b are not applied to the new samples (calibrated plots ${calPoints.join('/')} points)`);
+
+  await waitFor('some samples', async () => Number(await text(page, '#samples')) >= 100, 30000);
+  const seq0 = fresh.latest_result.result_seq;
+  await page.click('#fit');
+  await waitFor('the preliminary fit', async () => {
+    const s = await apiJson(base, '/status');
+    return s.latest_result.result_seq > seq0 && s.latest_result.session_id === fresh.session.id;
+  });
+  await waitFor('the preliminary label', async () => (await data(page, '#result-card', 'binding')) === 'preliminary');
+  const prelim = await text(page, '#result-binding');
+  check(/^Preliminary: fitted on \d+ of \d+ samples/.test(prelim),
+        `new session: a fit while collecting is labelled preliminary ("${prelim}")`);
+  await waitFor('the calibrated plots', async () => Number(await data(page, '#cal-3d', 'points')) > 0);
+  check(true, 'new session: the session\'s own (preliminary) result is applied to its samples');
+
+  await page.click('#stop');
+  await waitFor('stopped', async () => (await text(page, '#state')) === 'stopped');
+  check(await data(page, '#result-card', 'binding') === 'preliminary',
+        'new session: after Stop, a fit on fewer samples than the session holds is still preliminary');
+  await page.click('#fit');
+  await waitFor('the final label', async () => (await data(page, '#result-card', 'binding')) === 'current', 15000);
+  const final = await apiJson(base, '/result');
+  const stopped = await apiJson(base, '/status');
+  check(final.samples.total === stopped.session.samples,
+        `new session: a fit after Stop on all ${final.samples.total} samples is the session's own result`);
+  await checkResultMatches(page, final, 'new session');
+}
+
+// ------------------------------------------------------------------ part 3: daemon restart
+
+// The daemon stopped (SIGTERM) and started again with the page open: at once everything live is
+// marked stale, the banner says since when, the buttons are disabled, a request that failed says
+// so; retries back off; after the restart everything is live again and the stale error is gone.
+async function partRestart(context) {
+  const daemon = await startDaemon('restart');
+  const { base } = daemon;
+  const page = await context.newPage();
+  const problems = watchPage(page, 'restart', true);
+  const attempts = [];  // times of the page's /events requests
+  page.on('request', (request) => {
+    if (new URL(request.url()).pathname === '/events') attempts.push(Date.now());
+  });
+  await page.goto(`${base}/`);
+  await waitFor('the live stream', async () => (await data(page, 'body', 'connection')) === 'live');
+  await page.click('#start');
+  await waitFor('samples arriving', async () => Number(await text(page, '#samples')) >= 50, 30000);
+  check(!(await page.locator('#stop').isDisabled()), 'restart: Stop is enabled while collecting');
+
+  const killedAt = Date.now();
+  const how = await daemon.stop('SIGTERM');
+  check(how.code === 0, `restart: magcald stopped on SIGTERM (${JSON.stringify(how)})`);
+  await waitFor('the page to see the daemon gone', async () => (await data(page, 'body', 'connection')) === 'down', 5000, 50);
+  const seenMs = Date.now() - killedAt;
+  const banner = await text(page, '#conn-banner');
+  check(!(await page.locator('#conn-banner').isHidden()) && /^Daemon unreachable since \d\d:\d\d:\d\d/.test(banner),
+        `restart: the banner says since when (“${banner}”), ${seenMs} ms after the daemon exited`);
+  const live = await page.locator('.live').evaluateAll((els) => els.map((el) => [el.id || el.className, el.dataset.stale,
+                                                                                   Number(getComputedStyle(el).opacity)]));
+  check(live.length >= 8 && live.every(([, stale, opacity]) => stale === 'true' && opacity < 1),
+        `restart: all ${live.length} live figures are marked stale and greyed`, JSON.stringify(live));
+  const disabled = await page.locator('#start, #stop, #fit').evaluateAll((els) => els.map((el) => el.disabled));
+  check(disabled.every(Boolean), 'restart: Start, Stop and Fit are disabled while the daemon is unreachable');
+  check(await data(page, '#device', 'connected') === 'unknown' && await text(page, '#frame-age') === '—',
+        'restart: the device and the last-frame age are unknown, not frozen');
+
+  // A request made while it is down (Enter in a form) fails and says so.
+  await page.locator('#fit-form').evaluate((form) => form.requestSubmit());
+  await waitFor('the network error', async () => !(await page.locator('#error').isHidden()), 5000);
+  const error = await text(page, '#error');
+  check(await data(page, '#error', 'code') === 'NETWORK', `restart: the failed request is shown ("${error}")`);
+
+  // Retries back off: each wait about twice the one before (jitter is ±10 %).
+  await waitFor('four retries', async () => attempts.filter((t) => t > killedAt).length >= 4, 30000);
+  const times = attempts.filter((t) => t > killedAt);
+  const gaps = times.slice(1).map((t, i) => t - times[i]);
+  check(gaps.slice(0, 3).every((gap, i) => i === 0 || gap >= 1.5 * gaps[i - 1]),
+        `restart: retries back off (gaps ${gaps.join(', ')} ms)`);
+
+  const again = await startDaemon('restart', [], daemon);
+  const restartedAt = Date.now();
+  await waitFor('the page to reconnect', async () => (await data(page, 'body', 'connection')) === 'live', 20000, 50);
+  check(true, `restart: the page reconnected ${Date.now() - restartedAt} ms after the daemon answered again`);
+  const status = await apiJson(again.base, '/status');
+  await waitFor('the state after the restart', async () => (await text(page, '#state')) === status.state);
+  check(await page.locator('#conn-banner').isHidden(), 'restart: the banner is gone');
+  const stale = await page.locator('[data-stale]').count();
+  check(stale === 0, `restart: nothing is marked stale any more (${stale})`);
+  check(await page.locator('#error').isHidden(), 'restart: the network error is cleared once the daemon is reachable');
+  check(status.session.stop_reason === 'daemon_restart' && !(await page.locator('#start').isDisabled()) &&
+            await page.locator('#stop').isDisabled() && !(await page.locator('#fit').isDisabled()),
+        `restart: buttons follow the restarted daemon (session ${status.session.state}, ${status.session.stop_reason})`);
+  check(await data(page, '#device', 'connected') === 'true', 'restart: the device pill is live again');
+  check(problems.length === 0, 'restart: no page errors or requests leaving the rig', problems.join('; '));
   await page.close();
 }
 
@@ -477,6 +612,7 @@ try {
   check(fs.existsSync(magcald), `magcald exists (${magcald})`);
   const context = await openBrowser();
   await partOpen(context);
+  await partRestart(context);
   await partToken(context);
 } catch (error) {
   failed = true;

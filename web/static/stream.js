@@ -1,13 +1,13 @@
 // The live status stream: reads /events as a stream (so the Authorization header can be sent,
 // which EventSource cannot), hands each status on, and says whether the daemon is reachable.
 // A stream that ends, errs or falls silent marks the daemon unreachable at once; retries back
-// off (0.5 s doubling to 8 s, with a little jitter so several pages do not retry in step).
+// off (0.5 s doubling to 5 s, with a little jitter so several pages do not retry in step).
 import { api, errorText, tokenPending } from './api.js';
 import { sleep } from './format.js';
 
 const EVENTS_SILENCE_MS = 3000;  // /events sends every 250 ms; this long without data = dead
 const RETRY_FIRST_MS = 500;
-const RETRY_MAX_MS = 8000;
+const RETRY_MAX_MS = 5000;
 const RETRY_JITTER = 0.1;  // ± fraction of each wait
 
 // onStatus(status): every status event. onConnection({state, since, retryAt}): state 'live' or
