@@ -1,6 +1,7 @@
 #include "daemon_service.hpp"
 
 #include <cmath>
+#include <cstdint>
 #include <sstream>
 
 #include "device_identity.hpp"
@@ -347,7 +348,11 @@ json DaemonService::status() {
 }
 
 Reply DaemonService::samples() {
-  const auto snapshot = store_.snapshot();
+  return samples_from(0);
+}
+
+Reply DaemonService::samples_from(std::uint64_t from) {
+  const auto snapshot = store_.copy_samples(static_cast<std::size_t>(from), SIZE_MAX);
   if (!snapshot) return error_reply(404, "NO_SESSION", "there is no session yet");
   // The header names the unit: "x_uT,y_uT,z_uT" (the stored samples.csv keeps "x,y,z").
   const std::string unit = to_string(device_.sample_units());
@@ -357,6 +362,9 @@ Reply DaemonService::samples() {
   Reply reply;
   reply.text = std::move(csv);
   reply.content_type = "text/csv; charset=utf-8";
+  // A client appends rows while the session id stays the same and asks from Next onwards.
+  reply.headers["X-Magcal-Session"] = snapshot->session_id;
+  reply.headers["X-Magcal-Samples-Next"] = std::to_string(from + snapshot->samples.size());
   return reply;
 }
 

@@ -33,6 +33,7 @@ class DaemonService final : public web::Service {
                          const ExportParams& params) override;
   nlohmann::json status() override;
   web::Reply samples() override;
+  web::Reply samples_from(std::uint64_t from) override;
   web::Reply sessions() override;
   web::Reply session(const std::string& id) override;
   web::Reply session_result(const std::string& id,

@@ -330,6 +330,55 @@ async function fitAndCompare(page, base, headers, model, form, tag) {
   return result;
 }
 
+// Every /samples reply the page receives: its from, session and next headers, and its rows.
+function watchSamples(page) {
+  const replies = [];
+  page.on('response', (response) => {
+    const url = new URL(response.url());
+    if (url.pathname !== '/samples') return;
+    replies.push(response.text().then((body) => ({
+      from: url.searchParams.get('from'),
+      status: response.status(),
+      session: response.headers()['x-magcal-session'],
+      next: Number(response.headers()['x-magcal-samples-next']),
+      rows: csvRows(body),
+    })));
+  });
+  return replies;
+}
+
+// The page fetched the session's samples incrementally: each fetch starts where the last one
+// ended, carries only the rows after it, and all of them add up to the session once, with no
+// sample sent twice. Then the daemon's side of the contract on its own.
+async function checkIncremental(base, replies, samples) {
+  const status = await apiJson(base, '/status');
+  const mine = replies.filter((r) => r.session === status.session.id);
+  const chain = mine.every((r, k) => r.status === 200 && r.from !== null && r.rows === r.next - Number(r.from) &&
+                                     Number(r.from) === (k === 0 ? 0 : mine[k - 1].next));
+  const sent = mine.reduce((sum, r) => sum + r.rows, 0);
+  check(mine.length >= 3 && chain && sent === samples,
+        `incremental: the page fetched ${samples} samples in ${mine.length} fetches, each from where the ` +
+            `last ended (${mine.map((r) => `${r.from}+${r.rows}`).join(' ')}), no sample sent twice`,
+        JSON.stringify(mine));
+  const full = (await apiText(base, '/samples')).trimEnd().split('\n');
+  const part = await fetch(`${base}/samples?from=100`);
+  const partLines = (await part.text()).trimEnd().split('\n');
+  check(part.headers.get('x-magcal-session') === status.session.id &&
+            part.headers.get('x-magcal-samples-next') === String(samples) &&
+            partLines[0] === full[0] && partLines.slice(1).join('\n') === full.slice(101).join('\n'),
+        `incremental: /samples?from=100 is the header and rows 100..${samples - 1} of /samples, next ${samples}`);
+  const beyond = await fetch(`${base}/samples?from=${samples + 100}`);
+  const beyondText = await beyond.text();
+  check(beyond.status === 200 && beyondText.trimEnd() === full[0] && csvRows(beyondText) === 0,
+        `incremental: from beyond the end gives the header only ("${beyondText.trimEnd()}")`);
+  for (const bad of ['-1', 'abc', '1.5', '', '+3', '99999999999999999999']) {
+    const reply = await fetch(`${base}/samples?from=${encodeURIComponent(bad)}`);
+    const body = await reply.json().catch(() => null);
+    check(reply.status === 400 && body && body.error && body.error.code === 'BAD_REQUEST',
+          `incremental: from="${bad}" is refused with 400 BAD_REQUEST`, JSON.stringify(body));
+  }
+}
+
 // ------------------------------------------------------------------ browser
 
 const CHROMIUM_ARGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
@@ -387,7 +436,9 @@ async function partOpen(context) {
   check(await data(page, '#device', 'connected') === 'true', 'page shows the simulated device connected');
   check(await page.locator('#token-overlay').isHidden(), 'no token asked when none is configured');
 
+  const replies = watchSamples(page);
   const samples = await collectAndStop(page, base, {}, PART1_SAMPLES, 'open');
+  await checkIncremental(base, await Promise.all(replies), samples);
   check(samples > PART1_CAP, `collected more samples (${samples}) than the drawing cap (${PART1_CAP})`);
   await checkPlotPoints(page, samples, PART1_CAP, false, 'open, before fit');
 

@@ -243,6 +243,17 @@ Route resolve(const std::string& path) {
   return {};
 }
 
+// /samples?from=: decimal digits only (no sign, no spaces), at most 19 so it fits 64 bits.
+std::optional<std::uint64_t> sample_index(std::string_view text) {
+  if (text.empty() || text.size() > 19) return std::nullopt;
+  std::uint64_t value = 0;
+  for (char c : text) {
+    if (c < '0' || c > '9') return std::nullopt;
+    value = value * 10 + static_cast<std::uint64_t>(c - '0');
+  }
+  return value;
+}
+
 bool is_post_route(RouteId id) {
   return id == RouteId::start || id == RouteId::stop || id == RouteId::fit || id == RouteId::verify;
 }
@@ -525,6 +536,7 @@ bool HttpServer::Impl::origin_allowed(const Request& req, Response& res) const {
 void HttpServer::Impl::apply(const Reply& reply, Response& res) const {
   const int status = reply.status >= 100 && reply.status <= 599 ? reply.status : 500;
   res.status = status;
+  for (const auto& [name, value] : reply.headers) res.set_header(name, value);
   if (reply.text) {
     res.set_content(*reply.text, reply.content_type.empty() ? "text/plain" : reply.content_type);
   } else {
@@ -617,6 +629,15 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
       set_json(res, 200, service.status());
       return;
     case RouteId::samples:
+      if (req.has_param("from")) {
+        const auto from = sample_index(req.get_param_value("from"));
+        if (!from) {
+          set_error(res, 400, "BAD_REQUEST", "from must be a sample index: an integer from 0");
+          return;
+        }
+        apply(service.samples_from(*from), res);
+        return;
+      }
       apply(service.samples(), res);
       return;
     case RouteId::sessions:

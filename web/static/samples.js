@@ -1,13 +1,19 @@
-// The session's samples for the plots, fetched from /samples when the session or its state
-// changes, and every few seconds while collecting.
+// The session's samples for the plots, fetched incrementally: GET /samples?from=N sends only
+// rows N, N+1, ... and says which session they belong to (X-Magcal-Session) and where the next
+// fetch starts (X-Magcal-Samples-Next). So the network and the CSV parsing grow with the new
+// samples, not with the session. A reply from another session starts the buffer over.
 import { api } from './api.js';
 import { setSamples } from './plots.js';
 
-const SAMPLES_REFRESH_MS = 3000;  // /samples refetch period while collecting
+const SAMPLES_REFRESH_MS = 1000;  // fetch period while collecting (each fetch: the new rows only)
 
+let buffer = new Float64Array(3 * 1024);  // x y z interleaved; grows by doubling
+let count = 0;
+let sessionId = null;  // whose samples the buffer holds
 let lastFetch = 0;
 let inFlight = false;
-let previous = null;  // {sessionId, state} of the last status seen
+let again = false;      // a fetch was asked for while one was in flight
+let previous = null;    // {sessionId, state} of the last status seen
 
 export function onStatus(status) {
   const session = status.session;
@@ -15,46 +21,87 @@ export function onStatus(status) {
   const changed = !previous || previous.sessionId !== key.sessionId || previous.state !== key.state;
   previous = key;
   const due = status.state === 'collecting' && Date.now() - lastFetch >= SAMPLES_REFRESH_MS;
-  if (session && (changed || due)) loadSamples();
+  if (session && session.id !== sessionId) reset(session.id);  // never ask a new session from an old index
+  const behind = session && session.id === sessionId && session.samples > count;
+  // Fewer than held (a restarted daemon kept less of its last session on disk): start over.
+  if (session && session.id === sessionId && session.samples < count) reset(sessionId, true);
+  if (session && (changed || due || (behind && status.state !== 'collecting'))) loadSamples();
 }
 
 export async function loadSamples() {
-  if (inFlight) return;
+  if (inFlight) {
+    again = true;
+    return;
+  }
   inFlight = true;
   lastFetch = Date.now();
   try {
-    const response = await api('/samples');
-    if (response.status === 404) {
-      setSamples(new Float64Array(0), 0);
-      return;
+    for (let tries = 0; tries < 2; tries++) {
+      const from = count;
+      const response = await api(`/samples?from=${from}`);
+      if (response.status === 404) {
+        reset(null);
+        return;
+      }
+      if (!response.ok) return;
+      const replySession = response.headers.get('X-Magcal-Session');
+      const text = await response.text();
+      if (replySession !== sessionId) {
+        // Another session: these rows are from its index `from`; start over from 0.
+        reset(replySession);
+        if (from !== 0) continue;
+      }
+      const added = append(text);
+      const next = Number(response.headers.get('X-Magcal-Samples-Next'));
+      if (Number.isFinite(next) && next !== from + added) {
+        reset(replySession, true);  // the rows do not line up with what is held: start over
+        continue;
+      }
+      break;
     }
-    if (!response.ok) return;
-    const [values, count] = parseCsv(await response.text());
-    setSamples(values, count);
+    setSamples(buffer, count);
   } catch (_) {
     // try again on the next status tick
   } finally {
     inFlight = false;
     lastFetch = Date.now();
+    if (again) {
+      again = false;
+      loadSamples();
+    }
   }
 }
 
-// CSV "x,y,z" with a header line; non-numeric lines are skipped.
-function parseCsv(text) {
+function reset(id, resync = false) {
+  if (resync) document.body.dataset.samplesResyncs = String(Number(document.body.dataset.samplesResyncs || 0) + 1);
+  sessionId = id;
+  count = 0;
+  buffer = new Float64Array(3 * 1024);
+  document.body.dataset.samplesSession = id || '';
+}
+
+// CSV "x,y,z" rows after a header line (non-numeric lines are skipped); returns the rows added.
+function append(text) {
+  const before = count;
   const lines = text.split('\n');
-  const values = new Float64Array(lines.length * 3);
-  let count = 0;
+  if (3 * (count + lines.length) > buffer.length) {
+    let size = buffer.length;
+    while (size < 3 * (count + lines.length)) size *= 2;
+    const grown = new Float64Array(size);
+    grown.set(buffer.subarray(0, 3 * count));
+    buffer = grown;
+  }
   for (const line of lines) {
     const fields = line.split(',');
-    if (fields.length < 3) continue;
+    if (fields.length < 3 || fields[0].trim() === '') continue;
     const x = Number(fields[0]);
     const y = Number(fields[1]);
     const z = Number(fields[2]);
-    if (!Number.isFinite(x) || !Number.isFinite(y) || !Number.isFinite(z) || fields[0].trim() === '') continue;
-    values[3 * count] = x;
-    values[3 * count + 1] = y;
-    values[3 * count + 2] = z;
+    if (!Number.isFinite(x) || !Number.isFinite(y) || !Number.isFinite(z)) continue;
+    buffer[3 * count] = x;
+    buffer[3 * count + 1] = y;
+    buffer[3 * count + 2] = z;
     count += 1;
   }
-  return [values, count];
+  return count - before;
 }

@@ -22,6 +22,7 @@ struct Reply {
   nlohmann::json body;              // JSON body (errors: error_body())
   std::optional<std::string> text;  // non-JSON body (CSV, C source, parameter files)
   std::string content_type = "application/json";
+  std::map<std::string, std::string> headers{};  // extra reply headers (e.g. X-Magcal-Session)
 };
 
 // {"error": {"code": code, "message": message}}
@@ -39,8 +40,14 @@ class Service {
   virtual Reply verify(const nlohmann::json& body) = 0;         // POST /verify; body null if empty
   // GET /result[?format=c|ardupilot|px4]; format nullopt = JSON.
   virtual Reply result(const std::optional<std::string>& format) = 0;
-  virtual nlohmann::json status() = 0;               // GET /status, and the payload of /events
-  virtual Reply samples() = 0;                       // GET /samples: CSV "x,y,z" with a header
+  virtual nlohmann::json status() = 0;  // GET /status, and the payload of /events
+  virtual Reply samples() = 0;          // GET /samples: CSV "x,y,z" with a header
+  // GET /samples?from=N: the header, then only rows N, N+1, ... (0-based over the session's
+  // samples). By default only from=0 can be answered (the whole of samples()).
+  virtual Reply samples_from(std::uint64_t from) {
+    if (from == 0) return samples();
+    return error_reply(400, "BAD_REQUEST", "this service cannot send part of the samples");
+  }
   virtual Reply sessions() = 0;                      // GET /sessions
   virtual Reply session(const std::string& id) = 0;  // GET /sessions/{id}
   virtual Reply session_result(const std::string& id, const std::optional<std::string>& format) = 0;
