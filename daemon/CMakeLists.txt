@@ -18,7 +18,8 @@ add_library(magcald_core STATIC
   src/sim_bridge.cpp
   src/daemon_service.cpp
   src/device_identity.cpp
-  src/result_hook.cpp)
+  src/result_hook.cpp
+  src/live_fit.cpp)
 target_include_directories(magcald_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(magcald_core
   PUBLIC magcal_web magcal_protocol magcal_sim magcal_fit magcal_report

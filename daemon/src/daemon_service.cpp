@@ -343,6 +343,7 @@ json DaemonService::status() {
         {"heartbeats", c.heartbeats}}},
       {"storage", std::move(store["storage"])},
       {"latest_result", std::move(store["latest_result"])},
+      {"live_fit", live_fit_ != nullptr ? live_fit_->status_json() : json(nullptr)},
       {"auth_required", auth_required_},
   };
 }

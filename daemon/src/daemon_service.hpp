@@ -11,6 +11,7 @@
 #include <filesystem>
 #include "device_reader.hpp"
 
+#include "live_fit.hpp"
 #include "magcal/report/acceptance.hpp"
 #include "magcal/web/service.hpp"
 #include "result_hook.hpp"
@@ -45,6 +46,9 @@ class DaemonService final : public web::Service {
   // The fleet hook handed each stored result file (sessions/<id>/result.json under state_dir);
   // call before the server starts. The hook must outlive the service.
   void set_result_hook(ResultHook* hook, std::filesystem::path state_dir);
+  // The live fit /status reports as "live_fit"; call before the server starts. Must outlive
+  // the service.
+  void set_live_fit(LiveFit* live_fit) { live_fit_ = live_fit; }
 
  private:
   // The limits of a request: the config's, overridden by the body's "acceptance" (400 if bad).
@@ -57,6 +61,7 @@ class DaemonService final : public web::Service {
   const std::chrono::steady_clock::time_point started_;
   report::AcceptanceLimits acceptance_;
   ResultHook* hook_ = nullptr;
+  LiveFit* live_fit_ = nullptr;
   // Judged fits and verifications since start-up, by outcome (/metrics).
   std::atomic<std::uint64_t> acceptance_passed_{0};
   std::atomic<std::uint64_t> acceptance_failed_{0};

@@ -20,6 +20,7 @@
 
 #include "daemon_service.hpp"
 #include "device_reader.hpp"
+#include "live_fit.hpp"
 #include "log.hpp"
 #include "magcal/sim/simulator.hpp"
 #include "magcal/web/service.hpp"
@@ -223,8 +224,10 @@ int run(const Options& options, const std::vector<std::string>& args) {
 
   std::optional<ResultHook> hook;  // declared before the service, so it outlives it
   if (!options.on_result.empty()) hook.emplace(options.on_result, options.on_result_timeout);
+  LiveFit live_fit(store, device);  // declared before the service, so it outlives it
   DaemonService service(store, device, token.has_value());
   service.set_acceptance(options.acceptance);
+  service.set_live_fit(&live_fit);
   if (hook) service.set_result_hook(&*hook, options.state_dir);
   magcal::web::ServerOptions server_options;
   server_options.host = options.listen_host;

@@ -114,8 +114,17 @@ std::optional<double> microtesla_per_unit(FitOptions::Units units) {
 void judge(const VerdictFacts& facts, FitResult& result) {
   result.verdict = Verdict::good;
   result.issues.clear();
+  result.checks.clear();
   for (const Rule& rule : kRules) {
     const double value = rule.measure(facts);
+    // The table holds the negatives of smaller-is-worse measures; the check states them as is.
+    const bool smaller_is_worse = rule.marginal_above < 0;
+    const double sign = smaller_is_worse ? -1.0 : 1.0;
+    QualityCheck check{rule.code,    sign * value,     sign * rule.marginal_above,
+                       std::nullopt, smaller_is_worse, !(value > rule.marginal_above)};
+    if (rule.poor_above != kNever) check.poor = sign * rule.poor_above;
+    if (value != kNever && !(rule.code == IssueCode::field_out_of_range && !facts.field_ut))
+      result.checks.push_back(check);
     if (!(value > rule.marginal_above)) continue;
     const Verdict severity = value > rule.poor_above ? Verdict::poor : Verdict::marginal;
     if (static_cast<int>(severity) > static_cast<int>(result.verdict)) result.verdict = severity;

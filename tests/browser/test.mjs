@@ -10,6 +10,7 @@
 // and a fit while collecting is preliminary.
 // Part 3 (restart): the daemon stopped and started again with the page open — everything live is
 // marked stale at once, buttons disabled, retries back off, and all is live again afterwards.
+// Part 4 (cap=45): the guidance names the missing hemisphere in the sensor's terms.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots go to DIR.
 import { spawn } from 'node:child_process';
@@ -17,7 +18,12 @@ import fs from 'node:fs';
 import net from 'node:net';
 import os from 'node:os';
 import path from 'node:path';
+import { createRequire } from 'node:module';
 import { chromium } from 'playwright-core';
+
+// axe-core (npm, from the committed lock) is evaluated into the page through the DevTools
+// protocol, which the page's CSP ('self' only) does not govern, so the page is checked as served.
+const AXE_SOURCE = fs.readFileSync(createRequire(import.meta.url).resolve('axe-core/axe.min.js'), 'utf8');
 
 const CHROMIUM = '/usr/bin/chromium';
 const SIM_RATE_HZ = 200;
@@ -39,6 +45,7 @@ const magcald = path.resolve(argument('magcald'));
 const outDir = path.resolve(argument('out'));
 fs.mkdirSync(outDir, { recursive: true });
 
+const axeRuns = [];  // {state, violations} of every accessibility check, written to axe.json
 let passed = 0;
 function check(condition, what, detail = '') {
   if (!condition) throw new Error(`FAILED: ${what}${detail ? ` — ${detail}` : ''}`);
@@ -77,7 +84,7 @@ const cleanups = [];  // run in reverse at the end, failure or not
 const daemons = [];   // child processes, killed outright if the whole test hangs
 
 // Last resort: a hung browser or daemon must not outlive the test.
-const HARD_LIMIT_MS = 240000;
+const HARD_LIMIT_MS = 420000;
 setTimeout(() => {
   console.error(`FAILED: the test did not finish within ${HARD_LIMIT_MS / 1000} s`);
   for (const child of daemons) child.kill('SIGKILL');
@@ -87,11 +94,13 @@ setTimeout(() => {
 // Starts magcald on its simulator. `again` ({port, stateDir} of a daemon that was stopped)
 // restarts it on the same port and state dir, as systemd would. Returns {base, port, stateDir,
 // stop(signal)}; stop() resolves once the process has exited.
-async function startDaemon(name, extraArgs = [], again = null) {
+async function startDaemon(name, extraArgs = [], again = null, simExtra = '') {
   const stateDir = again ? again.stateDir : fs.mkdtempSync(path.join(os.tmpdir(), `magcal-browser-${name}-`));
   if (!again) cleanups.push(() => fs.rmSync(stateDir, { recursive: true, force: true }));
   const port = again ? again.port : await freePort();
-  const args = ['--device', `sim:rate=${SIM_RATE_HZ}`, '--listen', `127.0.0.1:${port}`,
+  // gain=2: the HMC5883L's ±1.9 Ga range, at which the simulator reads an Earth-like field (28 µT),
+  // so a good capture can pass every check.
+  const args = ['--device', `sim:rate=${SIM_RATE_HZ},gain=2${simExtra}`, '--listen', `127.0.0.1:${port}`,
                 '--state-dir', stateDir, ...extraArgs.map((a) => a.replace('{state}', stateDir))];
   const log = fs.openSync(path.join(outDir, `magcald-${name}${again ? '-again' : ''}.log`), 'w');
   const child = spawn(magcald, args, { stdio: ['ignore', log, log] });
@@ -150,6 +159,18 @@ function csvRows(text) {
 }
 
 // ------------------------------------------------------------------ page helpers
+
+// axe-core's WCAG 2 A/AA rules on the page as it is now: 0 violations.
+async function checkAxe(page, state) {
+  if (!(await page.evaluate(() => typeof window.axe === 'object'))) await page.evaluate(`${AXE_SOURCE}\n;0`);
+  const violations = await page.evaluate(async () => {
+    const outcome = await window.axe.run(document, { resultTypes: ['violations'],
+                                                     runOnly: { type: 'tag', values: ['wcag2a', 'wcag2aa', 'wcag21aa', 'best-practice'] } });
+    return outcome.violations.map((v) => ({ id: v.id, impact: v.impact, nodes: v.nodes.slice(0, 4).map((n) => `${n.target.join(' ')}: ${n.failureSummary}`) }));
+  });
+  axeRuns.push({ state, violations });
+  check(violations.length === 0, `axe: 0 violations — ${state}`, JSON.stringify(violations, null, 1));
+}
 
 const text = (page, selector) => page.locator(selector).first().textContent();
 const data = (page, selector, key) =>
@@ -289,16 +310,20 @@ async function collectAndStop(page, base, headers, minSamples, tag, whileCollect
   const status = await apiJson(base, '/status', headers);
   check(status.session.state === 'stopped' && status.session.stop_reason === 'requested',
         `${tag}: Stop from the page stopped the session (stop_reason requested)`);
+  // The map says which coverage it shows (the live fit's once there is one, else the
+  // session's estimate); it must be exactly that one of the daemon's.
+  const source = await data(page, '#coverage', 'source');
+  const coverage = source === 'live' ? status.live_fit.coverage : status.session.coverage;
   await waitFor('the page to show the final coverage',
-                async () => Number(await data(page, '#coverage', 'hit')) === status.session.coverage.regions_hit);
+                async () => Number(await data(page, '#coverage', 'hit')) === coverage.regions_hit);
   let lit = '';
   try {
-    await waitFor('the lit cells to match', async () => (lit = await litCells(page)) === status.session.coverage.hit, 5000);
+    await waitFor('the lit cells to match', async () => (lit = await litCells(page)) === coverage.hit, 5000);
   } catch (_) {
     // reported by the check below, with both strings
   }
-  check(lit === status.session.coverage.hit, `${tag}: lit map cells are exactly the hit regions`,
-        `page ${lit}\n/status ${status.session.coverage.hit}`);
+  check(lit === coverage.hit, `${tag}: lit map cells are exactly the hit regions (${source} coverage)`,
+        `page ${lit}\n/status ${coverage.hit}`);
   await waitFor('the final sample count', async () => (await text(page, '#samples')) === String(status.session.samples));
   check(true, `${tag}: sample count on the page equals /status (${status.session.samples})`);
   check(status.session.label === `browser ${tag}`, `${tag}: the label typed on the page names the session`);
@@ -328,6 +353,46 @@ async function fitAndCompare(page, base, headers, model, form, tag) {
   if (model !== 'auto') check(result.calibration.model === model, `${tag}: the fit used the selected model ${model}`);
   await checkResultMatches(page, result, tag);
   return result;
+}
+
+// The live fit while collecting: it updates, the page shows the daemon's figures, the cloud is
+// calibrated by it, and "ready to stop" comes once every check passes.
+async function checkLiveFit(page, base) {
+  const seen = [];
+  let matched = null;
+  await waitFor('two live fits on the page', async () => {
+    const shown = Number(await text(page, '#live-samples').catch(() => 'NaN'));
+    if (Number.isFinite(shown) && !seen.includes(shown)) seen.push(shown);
+    if (!matched && Number.isFinite(shown)) {
+      const fit = (await apiJson(base, '/status')).live_fit;
+      const b = await page.locator('[id^="live-b-"]').allTextContents();
+      // Same fit on both sides (the next one may land between the two reads).
+      if (fit && fit.samples === Number(await text(page, '#live-samples'))) matched = { fit, b };
+    }
+    return seen.length >= 2 && matched;
+  }, 30000, 200);
+  check(seen[1] > seen[0], `live: the live fit updates while collecting (fitted on ${seen.join(' → ')} samples)`);
+  const { fit, b } = matched;
+  const bOk = b.every((shown, i) => {
+    const [value, sd] = shown.split('±').map((t) => t.trim());
+    return agrees(value, fit.calibration.b[i]) && agrees(sd, fit.calibration.b_stddev[i]);
+  });
+  check(bOk, `live: b on the page is the daemon's live fit (${b.join('; ')} ${fit.units})`, JSON.stringify(fit.calibration.b));
+  await waitFor('the live calibration in the plots',
+                async () => (await data(page, '#figure-card', 'calibration')).startsWith(`live ${fit.session_id}`) &&
+                            Number(await data(page, '#cal-3d', 'points')) > 0);
+  check(true, 'live: the calibrated cloud uses the live fit while collecting');
+  const rows = await page.locator('#live-checks tr[data-code]').count();
+  check(rows === fit.quality.checks.length && rows >= 5, `live: every quality figure is shown beside its limit (${rows})`);
+  await waitFor('ready to stop', async () => (await data(page, '#live-card', 'state')) === 'ready', 60000, 250);
+  const ready = await text(page, '#live-ready');
+  const passes = await page.locator('#live-checks tr[data-code]').evaluateAll((trs) => trs.map((tr) => tr.dataset.pass));
+  const status = await apiJson(base, '/status');
+  check(ready.startsWith('Ready to stop') && passes.every((p) => p === 'true') && status.live_fit.ready_to_stop,
+        `live: "ready to stop" once coverage and quality pass ("${ready}")`);
+  await waitFor('the live coverage on the map', async () => (await data(page, '#coverage', 'source')) === 'live');
+  check(true, 'live: the map shows the live fit\'s coverage (the result\'s definition)');
+  await checkAxe(page, 'collecting, live fit ready to stop');
 }
 
 // Every /samples reply the page receives: its from, session and next headers, and its rows.
@@ -391,7 +456,7 @@ async function openBrowser() {
     executablePath: CHROMIUM,
     headless: true,
     args: CHROMIUM_ARGS,
-    viewport: { width: 1280, height: 900 },
+    viewport: { width: 1366, height: 768 },
     acceptDownloads: true,
   });
   cleanups.push(() => context.close());
@@ -435,12 +500,16 @@ async function partOpen(context) {
   check(await text(page, '#state') === 'idle', 'page shows the idle state');
   check(await data(page, '#device', 'connected') === 'true', 'page shows the simulated device connected');
   check(await page.locator('#token-overlay').isHidden(), 'no token asked when none is configured');
+  await checkAxe(page, 'idle');
 
   const replies = watchSamples(page);
-  const samples = await collectAndStop(page, base, {}, PART1_SAMPLES, 'open');
+  const samples = await collectAndStop(page, base, {}, PART1_SAMPLES, 'open', () => checkLiveFit(page, base));
   await checkIncremental(base, await Promise.all(replies), samples);
   check(samples > PART1_CAP, `collected more samples (${samples}) than the drawing cap (${PART1_CAP})`);
-  await checkPlotPoints(page, samples, PART1_CAP, false, 'open, before fit');
+  // Before any fit the session's live fit calibrates the cloud.
+  check((await data(page, '#figure-card', 'calibration')).startsWith('live '),
+        `open, before fit: the calibrated plots use the live fit (${await data(page, '#figure-card', 'calibration')})`);
+  await checkPlotPoints(page, samples, PART1_CAP, true, 'open, before fit');
 
   const result = await fitAndCompare(page, base, {}, 'full', 'upper', 'open');
   await waitFor('the calibrated plots', async () => Number(await data(page, '#cal-3d', 'points')) > 0);
@@ -457,6 +526,12 @@ async function partOpen(context) {
   await page.mouse.up();
   await waitFor('the views to turn', async () => Number(await data(page, '#cal-3d', 'yaw')) !== yaw0, 3000);
   check(true, 'dragging turns the 3-D views');
+  await page.focus('#raw-3d');
+  const yaw1 = Number(await data(page, '#raw-3d', 'yaw'));
+  await page.keyboard.press('ArrowRight');
+  await page.keyboard.press('ArrowRight');
+  await waitFor('the keys to turn the views', async () => Math.abs(Number(await data(page, '#cal-3d', 'yaw')) - yaw1 - 2 * Math.PI / 36) < 2e-3, 3000);
+  check(true, 'the arrow keys turn the 3-D views (5° a press) when one has the focus');
 
   for (const [selector, format] of [['a[data-format="json"]', null], ['a[data-format="c"]', 'c'],
                                     ['a[data-format="ardupilot"]', 'ardupilot'], ['a[data-format="px4"]', 'px4']]) {
@@ -465,11 +540,27 @@ async function partOpen(context) {
     check(body === expected, `download ${name} equals GET /result${format ? `?format=${format}` : ''}`);
   }
 
-  await page.screenshot({ path: path.join(outDir, 'browser-page.png'), fullPage: true });
+  // The autopilot frame options on the page reach the export.
+  await page.check('#export-external');
+  await page.fill('#export-orient', '2');
+  for (const format of ['ardupilot', 'px4']) {
+    const [name, body] = await downloadText(page, `a[data-format="${format}"]`);
+    const expected = await apiText(base, `/result?format=${format}&external=true&orient=2`);
+    const plain = await apiText(base, `/result?format=${format}`);
+    check(body === expected && body !== plain,
+          `download ${name} with external, orientation 2 equals GET /result?format=${format}&external=true&orient=2`);
+  }
+  await page.uncheck('#export-external');
+  await page.fill('#export-orient', '0');
+
+  await checkAxe(page, 'result shown');
+  await page.screenshot({ path: path.join(outDir, 'browser-page.png') });
+  await page.screenshot({ path: path.join(outDir, 'browser-page-full.png'), fullPage: true });
   await page.setViewportSize({ width: 390, height: 844 });
   await sleep(500);
   await page.screenshot({ path: path.join(outDir, 'browser-page-phone.png'), fullPage: true });
-  await page.setViewportSize({ width: 1280, height: 900 });
+  await checkAxe(page, 'result shown, phone 390×844');
+  await page.setViewportSize({ width: 1366, height: 768 });
 
   // An error from the API is shown: Stop while nothing is collecting answers 409.
   await page.locator('#stop').evaluate((button) => {
@@ -498,15 +589,22 @@ async function newSessionAfterResult(page, base, oldResult) {
   check(fresh.session.id !== oldSession, `new session: a new session id (${fresh.session.id}, was ${oldSession})`);
   await waitFor('the old result to be labelled', async () => (await data(page, '#result-card', 'binding')) === 'other');
   const note = await text(page, '#result-binding');
+  await checkAxe(page, 'new session, result of another session');
   check(note.includes(oldSession) && note.includes(fresh.session.id),
         `new session: the shown result is labelled as session ${oldSession}'s ("${note}")`);
   check(await data(page, '#verdict', 'verdict') === oldResult.quality.verdict,
         'new session: the old verdict stays visible, under that label');
   await waitFor('new samples in the raw plot', async () => Number(await data(page, '#raw-3d', 'points')) > 0);
-  await sleep(600);  // a few status ticks: the binding must hold, not flicker
-  const calPoints = await page.locator('canvas[id^="cal-"]').evaluateAll((els) => els.map((el) => Number(el.dataset.points)));
-  check(calPoints.every((n) => n === 0) && await data(page, '#result-card', 'binding') === 'other',
-        `new session: the old K, b are not applied to the new samples (calibrated plots ${calPoints.join('/')} points)`);
+  // Over a few status ticks (it must hold, not flicker): the calibrated plots show nothing, or
+  // this session's own live fit, never the old result.
+  const used = [];
+  for (let i = 0; i < 8; i++) {
+    used.push([await data(page, '#figure-card', 'calibration'), Number(await data(page, '#cal-3d', 'points'))]);
+    await sleep(150);
+  }
+  check(used.every(([key, n]) => (key === 'none' && n === 0) || key.startsWith(`live ${fresh.session.id}`)) &&
+            await data(page, '#result-card', 'binding') === 'other',
+        `new session: the old K, b are not applied to the new samples (${[...new Set(used.map(([k]) => k))].join(', ')})`);
 
   await waitFor('some samples', async () => Number(await text(page, '#samples')) >= 100, 30000);
   const seq0 = fresh.latest_result.result_seq;
@@ -519,20 +617,67 @@ async function newSessionAfterResult(page, base, oldResult) {
   const prelim = await text(page, '#result-binding');
   check(/^Preliminary: fitted on \d+ of \d+ samples/.test(prelim),
         `new session: a fit while collecting is labelled preliminary ("${prelim}")`);
-  await waitFor('the calibrated plots', async () => Number(await data(page, '#cal-3d', 'points')) > 0);
-  check(true, 'new session: the session\'s own (preliminary) result is applied to its samples');
+  await waitFor('the calibrated plots', async () => Number(await data(page, '#cal-3d', 'points')) > 0 &&
+                                                 (await data(page, '#figure-card', 'calibration')).includes(fresh.session.id));
+  check(true, 'new session: the session\'s own fit (preliminary, or its newer live fit) calibrates its samples');
 
   await page.click('#stop');
   await waitFor('stopped', async () => (await text(page, '#state')) === 'stopped');
   check(await data(page, '#result-card', 'binding') === 'preliminary',
         'new session: after Stop, a fit on fewer samples than the session holds is still preliminary');
+  // Verify from the page: the newest calibration applied unchanged to this session's samples.
+  await page.click('#verify');
+  await waitFor('the verification', async () => !(await page.locator('#verify-result').isHidden()), 15000);
+  const verification = await apiPost(base, '/verify', {}, { calibration: 'latest' });
+  const shownRadius = await text(page, '#verify-radius');
+  const shownRms = await text(page, '#verify-rms');
+  check(agrees(shownRadius, verification.verification.radius) && agrees(shownRms, verification.residuals.rms),
+        `new session: Verify shows POST /verify's sphere radius ${shownRadius} and residual rms ${shownRms}`);
+  await checkAxe(page, 'preliminary result, verification shown');
+
   await page.click('#fit');
   await waitFor('the final label', async () => (await data(page, '#result-card', 'binding')) === 'current', 15000);
+  check(await page.evaluate(() => document.activeElement && document.activeElement.id) === 'fit',
+        'new session: the focus stays on Fit after its request');
   const final = await apiJson(base, '/result');
   const stopped = await apiJson(base, '/status');
   check(final.samples.total === stopped.session.samples,
         `new session: a fit after Stop on all ${final.samples.total} samples is the session's own result`);
   await checkResultMatches(page, final, 'new session');
+}
+
+// ------------------------------------------------------------------ part 4: guidance
+
+// A session that only ever sees a 45° cap around the sensor's +Z: the guidance names the missing
+// hemisphere in the sensor's terms (−Z along the field), the "wanted" glyph points there, and the
+// current-direction marker and the "now" glyph sit inside the cap.
+async function partGuidance(context) {
+  const { base } = await startDaemon('cap', [], null, ',cap=45');
+  const page = await context.newPage();
+  const problems = watchPage(page, 'cap');
+  await page.goto(`${base}/`);
+  await waitFor('the live stream', async () => (await data(page, 'body', 'connection')) === 'live');
+  await page.click('#start');
+  await waitFor('the live fit of the cap', async () => (await data(page, '#coverage', 'source')) === 'live' &&
+                                                      Number(await text(page, '#samples')) >= 400, 30000);
+  const guide = await text(page, '#guide-text');
+  const axis = await data(page, '#guide', 'axis');
+  const want = (await data(page, '#guide', 'want')).split(',').map(Number);
+  check(axis === '-z' && guide.includes('−Z axis') && want[2] < -0.5,
+        `guidance: a 45° cap around +Z asks for the missing hemisphere ("${guide}", wanted ${want.join(', ')})`);
+  const wantLabel = await page.locator('#glyph-want').getAttribute('aria-label');
+  check(/−Z axis/.test(wantLabel) && await page.locator('#glyph-want').getAttribute('role') === 'img',
+        `guidance: the wanted-pose glyph is an image pointing along −Z ("${wantLabel}")`);
+  const now = (await data(page, '#glyph-now', 'direction')).split(',').map(Number);
+  const marker = (await data(page, '#coverage', 'marker')).split(',').map(Number);
+  check(now.length === 3 && now[2] > 0.4 && marker.length === 2 && marker[1] > 0.4,
+        `guidance: the current direction (glyph ${now.join(', ')}, map marker lon ${marker[0]}°, z ${marker[1]}) is inside the cap`);
+  await page.screenshot({ path: path.join(outDir, 'browser-guidance.png') });
+  await checkAxe(page, 'guidance for a 45° cap');
+  await page.click('#stop');
+  await waitFor('stopped', async () => (await text(page, '#state')) === 'stopped');
+  check(problems.length === 0, 'guidance: no page errors or requests leaving the rig', problems.join('; '));
+  await page.close();
 }
 
 // ------------------------------------------------------------------ part 3: daemon restart
@@ -564,8 +709,8 @@ async function partRestart(context) {
   check(!(await page.locator('#conn-banner').isHidden()) && /^Daemon unreachable since \d\d:\d\d:\d\d/.test(banner),
         `restart: the banner says since when (“${banner}”), ${seenMs} ms after the daemon exited`);
   const live = await page.locator('.live').evaluateAll((els) => els.map((el) => [el.id || el.className, el.dataset.stale,
-                                                                                   Number(getComputedStyle(el).opacity)]));
-  check(live.length >= 8 && live.every(([, stale, opacity]) => stale === 'true' && opacity < 1),
+                                                                                   getComputedStyle(el).filter]));
+  check(live.length >= 8 && live.every(([, stale, filter]) => stale === 'true' && filter.includes('grayscale')),
         `restart: all ${live.length} live figures are marked stale and greyed`, JSON.stringify(live));
   const disabled = await page.locator('#start, #stop, #fit').evaluateAll((els) => els.map((el) => el.disabled));
   check(disabled.every(Boolean), 'restart: Start, Stop and Fit are disabled while the daemon is unreachable');
@@ -584,6 +729,9 @@ async function partRestart(context) {
   const gaps = times.slice(1).map((t, i) => t - times[i]);
   check(gaps.slice(0, 3).every((gap, i) => i === 0 || gap >= 1.5 * gaps[i - 1]),
         `restart: retries back off (gaps ${gaps.join(', ')} ms)`);
+  // After the timing check: axe blocks the page's main thread for a while.
+  await checkAxe(page, 'daemon unreachable');
+  await page.screenshot({ path: path.join(outDir, 'browser-unreachable.png') });
 
   const again = await startDaemon('restart', [], daemon);
   const restartedAt = Date.now();
@@ -620,6 +768,7 @@ async function partToken(context) {
   await page.goto(`${base}/`);
   await waitFor('the token form', async () => !(await page.locator('#token-overlay').isHidden()), 10000);
   check(true, 'the page asks for the token');
+  await checkAxe(page, 'token asked for');
   await page.fill('#token', token);
   await page.click('#token-submit');
   await waitFor('the live stream with the token', async () => (await data(page, '#stream', 'state')) === 'live');
@@ -664,6 +813,7 @@ try {
   const context = await openBrowser();
   await partOpen(context);
   await partRestart(context);
+  await partGuidance(context);
   await partToken(context);
 } catch (error) {
   failed = true;
@@ -677,5 +827,6 @@ try {
     }
   }
 }
+fs.writeFileSync(path.join(outDir, 'axe.json'), `${JSON.stringify(axeRuns, null, 1)}\n`);
 console.log(`${passed} checks passed${failed ? ', then one failed' : ''}; screenshots in ${outDir}`);
 process.exit(failed ? 1 : 0);

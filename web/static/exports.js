@@ -9,28 +9,47 @@ const FILE_NAMES = {
   c: (stem) => `${stem}.h`,
   ardupilot: (stem) => `${stem}-ardupilot.parm`,
   px4: (stem) => `${stem}-px4.params`,
+  samples: (stem) => `${stem}-samples.csv`,
 };
 
-function exportPath(sessionId, format) {
-  const base = `/sessions/${encodeURIComponent(sessionId)}/result`;
-  return format === 'json' ? base : `${base}?format=${encodeURIComponent(format)}`;
-}
-
-export function wireDownloads(stateNow) {
-  for (const link of document.querySelectorAll('a.download')) {
-    link.addEventListener('click', (event) => {
-      event.preventDefault();
-      if (link.getAttribute('aria-disabled') === 'true') return;
-      download(link.dataset.format, stateNow());
-    });
+// The export's query: the format, and for the autopilots the frame options chosen on the page
+// (driver, external, orient: web/API.md; the daemon's defaults when left alone).
+export function exportQuery(format) {
+  if (format === 'json') return '';
+  const params = new URLSearchParams({ format });
+  if (format === 'ardupilot' || format === 'px4') {
+    const driver = document.getElementById('export-driver').value;
+    if (driver) params.set('driver', driver);
+    if (document.getElementById('export-external').checked) params.set('external', 'true');
+    const orient = document.getElementById('export-orient').value;
+    if (orient !== '' && orient !== '0') params.set('orient', orient);
   }
+  return `?${params}`;
 }
 
-async function download(format, state) {
+function exportPath(sessionId, format) {
+  return `/sessions/${encodeURIComponent(sessionId)}/result${exportQuery(format)}`;
+}
+
+// Links with data-format (and data-session for another than the shown result's; data-format
+// "samples" is the current session's samples CSV) download through download().
+export function wireDownloads(stateNow) {
+  document.addEventListener('click', (event) => {
+    const link = event.target instanceof Element ? event.target.closest('a.download') : null;
+    if (!link) return;
+    event.preventDefault();
+    if (link.getAttribute('aria-disabled') === 'true') return;
+    download(link.dataset.format, stateNow(), link.dataset.session);
+  });
+}
+
+async function download(format, state, sessionId) {
   const shown = shownResult();
-  if (!shown) return;
+  const id = sessionId || (shown ? shown.sessionId : null);
+  if (!id && format !== 'samples') return;
   try {
-    const response = await api(exportPath(shown.sessionId, format));
+    const path = format === 'samples' ? '/samples' : exportPath(id, format);
+    const response = await api(path);
     if (!response.ok) {
       showError(`download: ${await errorText(response)}`, 'DOWNLOAD', state);
       return;
@@ -39,7 +58,8 @@ async function download(format, state) {
     const url = URL.createObjectURL(blob);
     const anchor = document.createElement('a');
     anchor.href = url;
-    anchor.download = (FILE_NAMES[format] || ((stem) => `${stem}.txt`))(`magcal-${shown.sessionId}`);
+    const stem = `magcal-${format === 'samples' ? response.headers.get('X-Magcal-Session') || 'samples' : id}`;
+    anchor.download = (FILE_NAMES[format] || ((name) => `${name}.txt`))(stem);
     document.body.append(anchor);
     anchor.click();
     anchor.remove();

@@ -12,6 +12,19 @@ export function fmt(value, digits = 6) {
   return value.toExponential(digits - 1);
 }
 
+// A value with its standard deviation: the value to the digit of the ± value's second
+// significant digit, e.g. fmtPm(-12.34567, 0.0321) = "-12.346 ± 0.032".
+export function fmtPm(value, sd) {
+  if (typeof value !== 'number' || !Number.isFinite(value)) return '—';
+  if (typeof sd !== 'number' || !Number.isFinite(sd) || sd <= 0) return fmt(value, 4);
+  const decimals = Math.max(0, Math.min(12, 1 - Math.floor(Math.log10(sd))));
+  return `${value.toFixed(decimals)} ± ${sd.toFixed(decimals)}`;
+}
+
+// Display names of the JSON's unit spellings (magcal/units.hpp), as an operator reads them.
+const UNIT_NAMES = { uT: 'µT', gauss: 'G', mG: 'mG', counts: 'counts' };
+export const unitName = (units) => UNIT_NAMES[units] || units || '';
+
 // Two or three significant digits, for axis scales.
 export function fmtShort(value) {
   const magnitude = Math.abs(value);

@@ -5,13 +5,19 @@
 //   map.js     the coverage map                               plots.js   Figure 1.1
 //   result.js  the result, bound to its session               exports.js downloads
 //   samples.js the samples for the plots                      api.js     requests, token, errors
+//   live.js    the live fit while collecting                guide.js   the next pose to hold
+//   verify.js  a verification on a second rotation          history.js the sessions
 import { api, clearError, errorText, reviewError, showError } from './api.js';
 import { $ } from './format.js';
-import { drawCoverage, renderCoverage } from './map.js';
+import { drawCoverage, renderCoverage, setMarker } from './map.js';
+import { renderGuide } from './guide.js';
 import { initPlots } from './plots.js';
+import * as history from './history.js';
+import * as live from './live.js';
 import * as result from './result.js';
 import * as samples from './samples.js';
 import { wireDownloads } from './exports.js';
+import { renderVerification } from './verify.js';
 import { renderButtons, renderConnection, renderStatus } from './state.js';
 import { runEvents } from './stream.js';
 
@@ -27,12 +33,49 @@ function onStatus(status) {
   document.body.dataset.statusCount = String(statusCount);
   document.body.dataset.state = status.state || '';
   renderStatus(status);
-  renderCoverage(status.session ? status.session.coverage : null);
+  live.onStatus(status);
+  result.onStatus(status);
+  const [coverage, source, calibration] = coverageToShow(status);
+  renderCoverage(coverage, source);
+  const current = currentDirection(status, calibration);
+  setMarker(current);
+  renderGuide(coverage, current);
   renderButtons(status, reachable, busy);
   reviewError(status.state, reconnectedPending);
   reconnectedPending = false;
-  result.onStatus(status);
   samples.onStatus(status);
+  history.onStatus(status);
+}
+
+// One coverage definition on screen: the fit's (directions of the calibrated samples K (m - b),
+// inliers only, fit::coverage_of), from this session's final result or else its live fit. Only
+// before the first live fit does the map show the session's own estimate (raw directions around
+// a sphere fit's center), and it says so.
+function coverageToShow(status) {
+  const session = status.session;
+  const shown = result.shownResult();
+  const card = $('result-card');
+  if (shown && card.dataset.binding === 'current') return [shown.result.coverage, 'result', shown.result.calibration];
+  const fit = live.liveFit();
+  if (fit && fit.coverage) return [fit.coverage, 'live', fit.calibration];
+  return [session ? session.coverage : null, 'estimate', null];
+}
+
+// Direction of the newest sample in the coverage's terms: K (m - b) normalised with the fit's
+// calibration, else m minus the mean of the samples (roughly the center early on).
+function currentDirection(status, calibration) {
+  const held = samples.latest();
+  if (!held || !status.session || held.sessionId !== status.session.id) return null;
+  const m = held.sample;
+  let v;
+  if (calibration && Array.isArray(calibration.K) && Array.isArray(calibration.b)) {
+    const d = m.map((x, i) => x - calibration.b[i]);
+    v = calibration.K.map((row) => row[0] * d[0] + row[1] * d[1] + row[2] * d[2]);
+  } else {
+    v = m.map((x, i) => x - held.mean[i]);
+  }
+  const n = Math.hypot(...v);
+  return n > 0 && Number.isFinite(n) ? v.map((x) => x / n) : null;
 }
 
 function onConnection(conn) {
@@ -42,7 +85,7 @@ function onConnection(conn) {
   renderButtons(lastStatus, reachable, busy);
 }
 
-async function post(path, body) {
+async function post(path, body, onOk = null) {
   busy = true;
   renderButtons(lastStatus, reachable, busy);
   const state = lastStatus ? lastStatus.state : undefined;
@@ -55,6 +98,7 @@ async function post(path, body) {
       return;
     }
     clearError();
+    if (onOk) onOk(await response.json());
     samples.loadSamples();
   } catch (error) {
     showError(`${what}: ${error.message}`, 'NETWORK', state);
@@ -74,14 +118,38 @@ function keepFocus(button, action) {
   };
 }
 
+// POST /start's body from the form: only what the operator filled in (web/API.md).
+function startBody() {
+  const body = {};
+  const label = $('label').value.trim();
+  if (label) body.label = label;
+  const duration = Number($('duration').value);
+  if ($('duration').value !== '' && duration > 0) body.duration_s = duration;
+  const max = Number($('max-samples').value);
+  if ($('max-samples').value !== '' && Number.isInteger(max) && max > 0) body.max_samples = max;
+  const auto = Number($('auto-stop').value);
+  if ($('auto-stop').value !== '' && auto > 0 && auto <= 100) body.auto_stop_coverage = auto / 100;
+  return body;
+}
+
+// POST /fit's body: model and form always, field and units when chosen.
+function fitBody() {
+  const body = { model: $('model').value, form: $('form').value };
+  const field = Number($('field').value);
+  if ($('field').value !== '' && field > 0) body.field = field;
+  if ($('units').value) body.units = $('units').value;
+  return body;
+}
+
 function wireButtons() {
-  $('start-form').addEventListener('submit', keepFocus($('start'), () => {
-    const label = $('label').value.trim();
-    return post('/start', label ? { label } : {});
-  }));
+  $('start-form').addEventListener('submit', keepFocus($('start'), () => post('/start', startBody())));
   $('stop').addEventListener('click', keepFocus($('stop'), () => post('/stop', {})));
-  $('fit-form').addEventListener('submit', keepFocus($('fit'), () =>
-    post('/fit', { model: $('model').value, form: $('form').value })));
+  $('fit-form').addEventListener('submit', keepFocus($('fit'), () => post('/fit', fitBody())));
+  $('verify').addEventListener('click', keepFocus($('verify'), () => {
+    const by = lastStatus && lastStatus.latest_result ? lastStatus.latest_result.session_id : null;
+    const on = lastStatus && lastStatus.session ? lastStatus.session.id : null;
+    return post('/verify', { calibration: 'latest' }, (reply) => renderVerification(reply, by, on));
+  }));
   wireDownloads(() => (lastStatus ? lastStatus.state : undefined));
 }
 

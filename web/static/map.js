@@ -6,8 +6,50 @@ const BANDS = 10;    // coverage: bands of equal height in z (equal area, Archim
 const SECTORS = 10;  // ...each split into sectors of longitude; same rule as fit.hpp
 
 let coverageHit = '';
+let marker = null;  // [lon (rad), z] of the current direction, or null
 
-export function renderCoverage(coverage) {
+// The current direction (a unit vector in the coverage's axes) marked on the map, or null.
+export function setMarker(direction) {
+  const next = direction ? [Math.atan2(direction[1], direction[0]), direction[2]] : null;
+  const same = (a, b) => (a === null && b === null) || (a && b && Math.abs(a[0] - b[0]) < 0.02 && Math.abs(a[1] - b[1]) < 0.01);
+  if (same(marker, next)) return;
+  marker = next;
+  const canvas = $('coverage');
+  canvas.dataset.marker = marker ? `${(marker[0] * 180 / Math.PI).toFixed(1)},${marker[1].toFixed(3)}` : '';
+  drawMarker();
+}
+
+// The current direction on its own canvas over the map (so the map's cells stay as they are): a
+// ring, white under dark, that shows on lit and unlit cells.
+function drawMarker() {
+  const canvas = $('coverage-marker');
+  const ctx = prepare(canvas);
+  const grid = $('coverage').dataset.grid;
+  if (!ctx || !marker || !grid) return;
+  const { width, height } = canvas.logical;
+  const [left, top] = grid.split(',').map(Number);
+  const right = 18;
+  const bottom = 20;
+  const mx = left + (marker[0] + Math.PI) / (2 * Math.PI) * (width - left - right);
+  const my = top + (1 - marker[1]) / 2 * (height - top - bottom);
+  ctx.lineWidth = 3;
+  ctx.strokeStyle = '#ffffff';
+  ctx.beginPath();
+  ctx.arc(mx, my, 7, 0, 2 * Math.PI);
+  ctx.stroke();
+  ctx.lineWidth = 1.5;
+  ctx.strokeStyle = '#1d2330';
+  ctx.stroke();
+}
+
+const SOURCES = {
+  result: 'from the fit: directions of the calibrated samples',
+  live: 'from the live fit: directions of the calibrated samples',
+  estimate: 'estimate from the raw directions (until the first live fit)',
+};
+
+// coverage {fraction, regions_total, regions_hit, hit}; source: result, live or estimate.
+export function renderCoverage(coverage, source = 'estimate') {
   const hit = coverage && typeof coverage.hit === 'string' ? coverage.hit : '';
   const total = coverage ? coverage.regions_total || BANDS * SECTORS : BANDS * SECTORS;
   const count = coverage ? coverage.regions_hit || 0 : 0;
@@ -15,6 +57,8 @@ export function renderCoverage(coverage) {
   const canvas = $('coverage');
   canvas.dataset.hit = String(count);
   canvas.dataset.total = String(total);
+  canvas.dataset.source = source;
+  setText('coverage-source', SOURCES[source] || '');
   canvas.setAttribute('aria-label', `coverage map: ${count} of ${total} regions seen`);
   setText('coverage-pct', `${(fraction * 100).toFixed(0)} %`);
   $('coverage-bar').style.width = `${(fraction * 100).toFixed(1)}%`;
@@ -39,6 +83,7 @@ export function drawCoverage() {
   const cellW = (width - left - right) / SECTORS;
   const cellH = (height - top - bottom) / BANDS;
   canvas.dataset.grid = [left, top, cellW, cellH].join(',');  // cell layout, CSS px (for tests)
+  drawMarker();
   const style = getComputedStyle(document.documentElement);
   const lit = style.getPropertyValue('--lit').trim() || '#2da44e';
   const unlit = style.getPropertyValue('--unlit').trim() || '#e7eaf0';
@@ -49,8 +94,14 @@ export function drawCoverage() {
       const x = left + sector * cellW;
       const y = top + (BANDS - 1 - band) * cellH;
       ctx.fillRect(x + 1, y + 1, cellW - 2, cellH - 2);
+      if (coverageHit[region] === '1') {
+        // Not colour alone: a lit cell carries a white mark in its corner.
+        ctx.fillStyle = '#ffffff';
+        ctx.fillRect(x + 3, y + 3, Math.max(2, cellW * 0.18), Math.max(2, cellH * 0.18));
+      }
     }
   }
+
   ctx.fillStyle = '#667085';
   ctx.font = '11px system-ui, sans-serif';
   ctx.textAlign = 'right';

@@ -145,6 +145,16 @@ function drawPlots() {
     draw2d($(`${key}-yz`), data, 1, 2);
     draw2d($(`${key}-xz`), data, 0, 2);
   }
+  // Text alternatives: what each view shows, for a screen reader.
+  for (const [key, data] of Object.entries(plotData)) {
+    const n = data.pts.length / 3;
+    const what = key === 'raw' ? 'raw samples m' : 'calibrated samples C = K (m − b)';
+    const shape = data.shape ? (key === 'raw' ? ', with the fitted ellipsoid' : ', with the target sphere') : '';
+    const empty = key === 'cal' && n === 0 ? ` (${calNote})` : '';
+    for (const [suffix, view] of [['3d', '3-D view, arrow keys turn it'], ['xy', 'XY projection'], ['yz', 'YZ projection'], ['xz', 'XZ projection']]) {
+      $(`${key}-${suffix}`).setAttribute('aria-label', `${what}, ${view}: ${n} points${shape}${empty}`);
+    }
+  }
   const shown = plotData.raw.pts.length / 3;
   setText('plot-note', rawCount > shown ? `Showing ${shown} of ${rawCount} samples (thinned for drawing).`
                                          : `${rawCount} samples.`);

@@ -5,15 +5,12 @@
 //   preliminary  fitted while collecting, or on fewer samples than the session now holds
 //   other        from an earlier session: shown for reference, never applied to these samples
 import { api, errorText, showError } from './api.js';
-import { $, escapeHtml, fmt, pick, setText } from './format.js';
+import { $, escapeHtml, fmt, pick, setText, unitName } from './format.js';
+import { liveFit } from './live.js';
 import { setCalibration } from './plots.js';
 
 let shown = null;  // {result, sessionId, seq, fittedAt} on the page
 let loadingSeq = null;
-
-// Display names of the result's units (the JSON's spelling → what an operator reads).
-const UNIT_NAMES = { ut: 'µT', uT: 'µT', gauss: 'G', mg: 'mG', mG: 'mG', counts: 'counts' };
-export const unitName = (units) => UNIT_NAMES[units] || units || '';
 
 export const shownResult = () => shown;
 
@@ -46,35 +43,46 @@ async function loadResult(latest, status) {
   }
 }
 
-let binding = 'none';
+let calibrationKey = '';  // which calibration the plots use now
 
-// How the shown result relates to the status's session, and what the page does with it.
+// How the shown result relates to the status's session, and which calibration the plots apply:
+// the session's own final result; else its live fit when newer than its preliminary result;
+// else that preliminary result; else none (another session's result is never applied).
 function bind(status) {
   const card = $('result-card');
-  if (!shown) {
-    card.dataset.binding = 'none';
-    return;
-  }
   const session = status.session;
-  const fittedOn = pick(shown.result, 'samples.total');
-  let next;
-  if (!session || session.id !== shown.sessionId) next = 'other';
-  else if (session.state === 'collecting' || (typeof fittedOn === 'number' && fittedOn < session.samples)) next = 'preliminary';
-  else next = 'current';
-  const note = {
-    current: `Fitted on all ${fittedOn} samples of this session.`,
-    preliminary: `Preliminary: fitted on ${fittedOn} of ${session ? session.samples : '?'} samples` +
-                     `${session && session.state === 'collecting' ? ' while collecting' : ''}; fit again when done.`,
-    other: `From session ${shown.sessionId}, not the session shown (${session ? session.id : 'none'}): ` +
-               'not applied to its samples. Fit to calibrate this session.',
-  }[next];
-  setText('result-binding', note);
-  if (next === binding) return;
-  binding = next;
+  const live = liveFit();
+  let next = 'none';
+  let fittedOn = null;
+  if (shown) {
+    fittedOn = pick(shown.result, 'samples.total');
+    if (!session || session.id !== shown.sessionId) next = 'other';
+    else if (session.state === 'collecting' || (typeof fittedOn === 'number' && fittedOn < session.samples)) next = 'preliminary';
+    else next = 'current';
+    const note = {
+      current: `Fitted on all ${fittedOn} samples of this session.`,
+      preliminary: `Preliminary: fitted on ${fittedOn} of ${session ? session.samples : '?'} samples` +
+                       `${session && session.state === 'collecting' ? ' while collecting' : ''}; fit again when done.`,
+      other: `From session ${shown.sessionId}, not the session shown (${session ? session.id : 'none'}): ` +
+                 'not applied to its samples. Fit to calibrate this session.',
+    }[next];
+    setText('result-binding', note);
+  }
   card.dataset.binding = next;
-  const parts = resultParts(shown.result);
-  if (next === 'other') setCalibration(null, `the result is from session ${shown.sessionId}`);
-  else setCalibration(parts);
+
+  let choice = { key: 'none', parts: null, why: 'no fit yet' };
+  const useLive = live && !live.refusal && next !== 'current' && (next !== 'preliminary' || live.samples > fittedOn);
+  if (next === 'current' || (next === 'preliminary' && !useLive)) {
+    choice = { key: `result ${shown.sessionId} ${shown.seq}`, parts: resultParts(shown.result) };
+  } else if (useLive) {
+    choice = { key: `live ${live.session_id} ${live.samples}`, parts: resultParts(live) };
+  } else if (next === 'other') {
+    choice = { key: 'none', parts: null, why: `the result is from session ${shown.sessionId}` };
+  }
+  if (choice.key === calibrationKey && choice.key !== 'none') return;
+  calibrationKey = choice.key;
+  $('figure-card').dataset.calibration = choice.key;
+  setCalibration(choice.parts, choice.why);
 }
 
 // The result JSON's fields (report/README.md): calibration.{K, b, K_stddev, b_stddev},
@@ -158,7 +166,7 @@ function renderResult({ result, sessionId, fittedAt }) {
         `<dt>${name}</dt><dd><span id="${id}">${typeof value === 'string' ? escapeHtml(value) : Number.isInteger(value) ? value : fmt(value)}</span>` +
         `${suffix ? ` ${escapeHtml(suffix)}` : ''}</dd>`)
       .join('');
-  binding = 'none';  // re-applied by bind()
+  calibrationKey = '';  // re-applied by bind()
 }
 
 // A sphere fit; the verification sphere is in units of the target field (1 = on target).

@@ -9,6 +9,7 @@ const SAMPLES_REFRESH_MS = 1000;  // fetch period while collecting (each fetch: 
 
 let buffer = new Float64Array(3 * 1024);  // x y z interleaved; grows by doubling
 let count = 0;
+let sum = [0, 0, 0];  // of the samples held, for their mean
 let sessionId = null;  // whose samples the buffer holds
 let lastFetch = 0;
 let inFlight = false;
@@ -72,10 +73,18 @@ export async function loadSamples() {
   }
 }
 
+// The newest sample held and the mean of all, or null with none; sessionId says whose.
+export function latest() {
+  if (count === 0) return null;
+  const k = 3 * (count - 1);
+  return { sessionId, sample: [buffer[k], buffer[k + 1], buffer[k + 2]], mean: sum.map((v) => v / count) };
+}
+
 function reset(id, resync = false) {
   if (resync) document.body.dataset.samplesResyncs = String(Number(document.body.dataset.samplesResyncs || 0) + 1);
   sessionId = id;
   count = 0;
+  sum = [0, 0, 0];
   buffer = new Float64Array(3 * 1024);
   document.body.dataset.samplesSession = id || '';
 }
@@ -101,6 +110,9 @@ function append(text) {
     buffer[3 * count] = x;
     buffer[3 * count + 1] = y;
     buffer[3 * count + 2] = z;
+    sum[0] += x;
+    sum[1] += y;
+    sum[2] += z;
     count += 1;
   }
   return count - before;

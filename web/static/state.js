@@ -97,6 +97,7 @@ export function renderButtons(status, reachable, busy) {
   $('start').disabled = blocked || collecting;
   $('stop').disabled = blocked || !collecting;
   $('fit').disabled = blocked || !session;
+  $('verify').disabled = blocked || !session || !status.latest_result;
   for (const link of document.querySelectorAll('a.download')) {
     if (blocked) link.setAttribute('aria-disabled', 'true');
     else link.removeAttribute('aria-disabled');

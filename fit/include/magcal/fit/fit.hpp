@@ -80,6 +80,18 @@ struct Issue {
   std::string message;  // one sentence for a person
 };
 
+// One verdict rule as it applied to a fit: the measured value and the levels beyond which the
+// fit is marginal and poor (the rule table, fit/README.md "Verdict"), so a live view can show a
+// figure beside its limit. Coverage and planarity are worse when smaller.
+struct QualityCheck {
+  IssueCode code = IssueCode::low_coverage;
+  double value = 0;
+  double marginal = 0;         // marginal beyond this
+  std::optional<double> poor;  // poor beyond this; nullopt when the rule has no poor level
+  bool smaller_is_worse = false;
+  bool pass = true;  // not beyond `marginal`
+};
+
 struct FitResult {
   Model model = Model::full;  // the model actually fitted (never automatic)
   Form form = Form::symmetric;
@@ -104,7 +116,8 @@ struct FitResult {
   std::size_t outliers = 0;
   std::vector<bool> inlier;  // per input sample
   Verdict verdict = Verdict::poor;
-  std::vector<Issue> issues;  // reasons for the verdict (empty when good and nothing to say)
+  std::vector<Issue> issues;         // reasons for the verdict (empty when good and nothing to say)
+  std::vector<QualityCheck> checks;  // every verdict rule with its value, passed or not
 };
 
 // A fit that cannot be made: too few samples, degenerate geometry, not an ellipsoid, ...

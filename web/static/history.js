@@ -1,0 +1,40 @@
+// Session history (GET /sessions, newest first): each session's state, samples and coverage,
+// and for those with a result its downloads. Refreshed when a session starts, stops or is fitted.
+import { api } from './api.js';
+import { $, escapeHtml } from './format.js';
+
+let key = '';
+
+export function onStatus(status) {
+  const session = status.session;
+  const next = `${session ? `${session.id} ${session.state}` : ''} ${status.latest_result ? status.latest_result.result_seq : ''}`;
+  if (next === key) return;
+  key = next;
+  load();
+}
+
+async function load() {
+  try {
+    const response = await api('/sessions');
+    if (!response.ok) return;
+    render((await response.json()).sessions || []);
+  } catch (_) {
+    // shown again at the next change
+  }
+}
+
+function render(sessions) {
+  const rows = sessions.slice(0, 20).map((s) => {
+    const id = escapeHtml(s.id);
+    const coverage = s.coverage && typeof s.coverage.fraction === 'number' ? `${(100 * s.coverage.fraction).toFixed(0)} %` : '—';
+    const links = s.has_result
+      ? ['json', 'c', 'ardupilot', 'px4'].map((f) =>
+        `<a class="download" href="/sessions/${id}/result" data-format="${f}" data-session="${id}">${f === 'json' ? 'JSON' : f === 'c' ? 'C' : f === 'ardupilot' ? 'ArduPilot' : 'PX4'}</a>`).join(' ')
+      : 'no result';
+    return `<tr data-session="${id}"><td>${id}${s.label ? ` <span class="muted">${escapeHtml(s.label)}</span>` : ''}</td>` +
+           `<td>${escapeHtml(s.state)}${s.stop_reason ? ` (${escapeHtml(s.stop_reason)})` : ''}</td><td>${Number(s.samples)}</td>` +
+           `<td>${coverage}</td><td>${links}</td></tr>`;
+  }).join('');
+  $('history').innerHTML = '<tr><th scope="col">session</th><th scope="col">state</th><th scope="col">samples</th>' +
+                           `<th scope="col">coverage</th><th scope="col">result</th></tr>${rows}`;
+}

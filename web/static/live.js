@@ -1,0 +1,72 @@
+// The live fit while collecting (the daemon fits a snapshot every ~2 s; /status "live_fit"):
+// b, the field, σ, every quality figure beside its limit, and "ready to stop" once all pass.
+// Shown only for the session on screen; its K, b calibrate the plotted cloud until a fit of
+// this session's own replaces it (result.js decides which calibration the plots use).
+import { $, escapeHtml, fmt, fmtPm, unitName } from './format.js';
+
+let live = null;  // the status's live_fit when it belongs to the session shown
+
+// The live fit of `session` (its id), or null.
+export const liveFit = () => live;
+
+// Names of the checks as an operator reads them, with how the value is shown.
+const CHECKS = {
+  LOW_COVERAGE: ['coverage', (v) => `${(100 * v).toFixed(0)} %`],
+  NEAR_PLANAR: ['thickness / width', (v) => v.toFixed(2)],
+  HIGH_RESIDUAL: ['scatter / field', (v) => v.toFixed(3)],
+  WEAK_DETERMINATION: ['uncertainty', (v) => `${(100 * v).toFixed(1)} %`],
+  MANY_OUTLIERS: ['outliers', (v) => `${(100 * v).toFixed(1)} %`],
+  ILL_CONDITIONED: ['axis ratio', (v) => v.toFixed(2)],
+  FIELD_OUT_OF_RANGE: ['field vs Earth (22–67 µT)', (v) => `${v.toFixed(2)}×`],
+};
+
+export function onStatus(status) {
+  const session = status.session;
+  const fit = status.live_fit;
+  live = fit && session && fit.session_id === session.id ? fit : null;
+  const card = $('live-card');
+  const collecting = status.state === 'collecting';
+  card.dataset.state = live ? (live.ready_to_stop ? 'ready' : 'not-ready') : 'none';
+  const key = live ? `${live.session_id} ${live.samples}` : 'none';
+  if (card.dataset.key === key && card.dataset.collecting === String(collecting)) return;
+  card.dataset.key = key;
+  card.dataset.collecting = String(collecting);
+  render(collecting);
+}
+
+function render(collecting) {
+  const ready = $('live-ready');
+  if (!live) {
+    ready.textContent = collecting ? 'Collecting: the first live fit comes after 50 samples.' : 'No live fit (it runs while collecting).';
+    $('live-facts').innerHTML = '';
+    $('live-checks').innerHTML = '';
+    return;
+  }
+  if (live.refusal) {
+    ready.textContent = `Keep turning: no fit yet (${live.refusal.message}).`;
+    $('live-facts').innerHTML = '';
+    $('live-checks').innerHTML = '';
+    return;
+  }
+  const failing = live.quality.checks.filter((c) => !c.pass).map((c) => (CHECKS[c.code] || [c.code])[0]);
+  ready.textContent = live.ready_to_stop ? `Ready to stop: coverage and quality pass${collecting ? ' — press Stop, then Fit' : ''}.`
+                                         : `Keep turning: ${failing.join(', ') || 'not all checks pass'} not there yet.`;
+  const unit = unitName(live.units);
+  const u = unit ? ` ${escapeHtml(unit)}` : '';
+  const c = live.calibration;
+  const b = c.b.map((v, i) => `<span id="live-b-${i}">${fmtPm(v, c.b_stddev[i])}</span>`).join(', ');
+  $('live-facts').innerHTML =
+      `<dt>fitted on</dt><dd><span id="live-samples">${live.samples}</span> samples (${escapeHtml(live.calibration.model)}, ${live.fit_ms.toFixed(0)} ms)</dd>` +
+      `<dt>b</dt><dd>(${b})${u}</dd>` +
+      `<dt>field</dt><dd><span id="live-field">${fmtPm(c.field_radius, c.field_radius_stddev)}</span>${u}</dd>` +
+      `<dt>noise σ</dt><dd><span id="live-sigma">${fmt(live.noise.sigma, 3)}</span>${u}</dd>` +
+      `<dt>coverage</dt><dd><span id="live-coverage">${(100 * live.coverage.fraction).toFixed(0)}</span> % (${live.coverage.regions_hit} of ${live.coverage.regions_total} regions)</dd>`;
+  $('live-checks').innerHTML =
+      '<tr><th scope="col">figure</th><th scope="col">now</th><th scope="col">limit</th><th scope="col">status</th></tr>' +
+      live.quality.checks.map((check) => {
+        const [name, show] = CHECKS[check.code] || [check.code, (v) => fmt(v, 3)];
+        const limit = `${check.smaller_is_worse ? '≥' : '≤'} ${show(check.marginal)}`;
+        return `<tr data-code="${escapeHtml(check.code)}" data-pass="${check.pass}"><td>${escapeHtml(name)}</td>` +
+               `<td>${show(check.value)}</td><td>${limit}</td><td>${check.pass ? '✓ pass' : '✗ not yet'}</td></tr>`;
+      }).join('');
+}
