@@ -1,5 +1,5 @@
 // Keeps magcald's page open in headless Chromium for the soak (scripts/soak.sh; not a ctest):
-// the real page, with its /events stream, its /samples refreshes and its redraws, for as long
+// the real page, with its /events stream, its /samples?from=N fetches and its redraws, for as long
 // as the soak runs. Every 10 s it reads what the page shows; at the end it writes a JSON
 // summary and exits 1 if the page ever broke (page or console error, a request off the rig) or
 // stopped following the daemon (stream not live, sample count not moving while collecting).

@@ -1,18 +1,21 @@
 // Browser test of the page magcald serves: Debian's Chromium (/usr/bin/chromium, headless)
-// driven by playwright-core, against the real daemon on its simulator.
+// driven by playwright-core, against the real daemon on its simulator; axe-core (npm) checks
+// accessibility in every state (0 violations; the runs go to DIR/axe.json).
 //
 //   node test.mjs --magcald PATH --out DIR
 //
 // Part 1 (no token): the page loads and streams status; Start fills the coverage map while
-// collecting; Stop and Fit from the page work; the plots draw min(samples, cap) points; the
-// result on the page equals GET /result; the downloads equal the exports; an API error is shown;
-// a new session after a result labels the old result as another session's and never applies it,
-// and a fit while collecting is preliminary.
+// collecting; the live fit updates, calibrates the cloud and says "ready to stop"; samples come
+// incrementally (/samples?from=N, no sample sent twice); Stop and Fit from the page work; the
+// plots draw min(samples, cap) points; the result on the page equals GET /result; the downloads
+// (with the autopilot frame options) equal the exports; an API error is shown; a new session
+// after a result labels the old result as another session's and never applies it, a fit while
+// collecting is preliminary, Verify shows POST /verify.
 // Part 3 (restart): the daemon stopped and started again with the page open — everything live is
 // marked stale at once, buttons disabled, retries back off, and all is live again afterwards.
 // Part 4 (cap=45): the guidance names the missing hemisphere in the sensor's terms.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
-// of the tab does not ask again. Screenshots go to DIR.
+// of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
 import fs from 'node:fs';
 import net from 'node:net';

@@ -1,7 +1,10 @@
 // Coverage regions, the verification sphere fit, enum spellings, forms and determinism.
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <random>
+#include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -11,6 +14,7 @@
 namespace magcal::fit {
 namespace {
 
+using testing::DirectionSpec;
 using testing::generate_samples;
 using testing::Truth;
 
@@ -163,6 +167,49 @@ TEST(Determinism, SameInputAndSeedGiveIdenticalResults) {
   EXPECT_EQ(first.result->noise_sigma, second.result->noise_sigma);
   EXPECT_EQ(first.result->inlier, second.result->inlier);
   EXPECT_EQ(first.result->verdict, second.result->verdict);
+}
+
+// Every verdict rule leaves its measured value and limits in FitResult::checks (what the live
+// fit shows beside each figure); the failing checks are exactly the rule issues of the verdict.
+TEST(QualityChecks, EveryRuleLeavesItsValueAndTheFailingOnesAreTheIssues) {
+  const Truth truth;
+  for (const double cap_deg : {180.0, 30.0}) {
+    SCOPED_TRACE(cap_deg);
+    DirectionSpec directions;
+    directions.cap_half_angle_deg = cap_deg;
+    const auto samples = generate_samples(truth, 2000, 0.5, 31, directions);
+    const FitOutcome outcome = fit_calibration(samples, FitOptions{});
+    ASSERT_TRUE(outcome.ok());
+    const FitResult& r = *outcome.result;
+    // Units unknown: the field-range rule has no value and is left out; the other six remain.
+    ASSERT_EQ(r.checks.size(), 6U);
+    std::vector<std::string> failing;
+    for (const QualityCheck& check : r.checks) {
+      EXPECT_EQ(check.pass, check.smaller_is_worse ? !(check.value < check.marginal)
+                                                   : !(check.value > check.marginal));
+      if (!check.pass) failing.push_back(to_string(check.code));
+      if (check.code == IssueCode::low_coverage) {
+        EXPECT_TRUE(check.smaller_is_worse);
+        EXPECT_DOUBLE_EQ(check.value, r.coverage.fraction);
+        EXPECT_DOUBLE_EQ(check.marginal, 0.50);  // fit/README.md, "Verdict"
+        ASSERT_TRUE(check.poor.has_value());
+        EXPECT_DOUBLE_EQ(*check.poor, 0.25);
+      }
+      if (check.code == IssueCode::ill_conditioned) {
+        EXPECT_FALSE(check.poor.has_value());
+      }
+    }
+    std::vector<std::string> issues;
+    for (const Issue& issue : r.issues)
+      if (issue.code != IssueCode::model_reduced && issue.code != IssueCode::prior_mismatch)
+        issues.push_back(to_string(issue.code));
+    EXPECT_EQ(failing, issues);
+    if (cap_deg == 180.0) {
+      EXPECT_EQ(r.verdict, Verdict::good);
+    } else {
+      EXPECT_NE(std::find(failing.begin(), failing.end(), "LOW_COVERAGE"), failing.end());
+    }
+  }
 }
 
 }  // namespace

@@ -25,6 +25,17 @@ export function fmtPm(value, sd) {
 const UNIT_NAMES = { uT: 'µT', gauss: 'G', mG: 'mG', counts: 'counts' };
 export const unitName = (units) => UNIT_NAMES[units] || units || '';
 
+// The value alone to the precision its ± value carries (as fmtPm), and the ± value to two
+// significant digits; for values shown in one place and their ± in another.
+export function fmtTo(value, sd) {
+  return fmtPm(value, sd).split(' ± ')[0];
+}
+export function fmtSd(sd) {
+  if (typeof sd !== 'number' || !Number.isFinite(sd)) return '—';
+  if (sd === 0) return '0';
+  return sd >= 1e-3 && sd < 1e6 ? sd.toPrecision(2) : sd.toExponential(1);
+}
+
 // Two or three significant digits, for axis scales.
 export function fmtShort(value) {
   const magnitude = Math.abs(value);

@@ -5,7 +5,7 @@
 //   preliminary  fitted while collecting, or on fewer samples than the session now holds
 //   other        from an earlier session: shown for reference, never applied to these samples
 import { api, errorText, showError } from './api.js';
-import { $, escapeHtml, fmt, pick, setText, unitName } from './format.js';
+import { $, escapeHtml, fmt, fmtSd, fmtTo, pick, setText, unitName } from './format.js';
 import { liveFit } from './live.js';
 import { setCalibration } from './plots.js';
 
@@ -130,8 +130,10 @@ function renderResult({ result, sessionId, fittedAt }) {
   for (let i = 0; i < 3; i++) {
     rows += '<tr>';
     for (let j = 0; j < 3; j++) {
-      rows += `<td><span id="K-${i}-${j}">${fmt(K[i] && K[i][j])}</span>` +
-              `<span class="sd">± <span id="K_stddev-${i}-${j}">${fmt(Ksd[i] && Ksd[i][j], 3)}</span></span></td>`;
+      // Digits that the ± value supports, no more.
+      const sd = Ksd[i] && Ksd[i][j];
+      rows += `<td><span id="K-${i}-${j}">${fmtTo(K[i] && K[i][j], sd)}</span>` +
+              `<span class="sd">± <span id="K_stddev-${i}-${j}">${fmtSd(sd)}</span></span></td>`;
     }
     rows += '</tr>';
   }
@@ -141,8 +143,8 @@ function renderResult({ result, sessionId, fittedAt }) {
   const u = escapeHtml(unit);
   rows = '';
   for (let i = 0; i < 3; i++) {
-    rows += `<tr><td>${'xyz'[i]}</td><td><span id="b-${i}">${fmt(b[i])}</span> ${u}` +
-            `<span class="sd">± <span id="b_stddev-${i}">${fmt(bsd[i], 3)}</span> ${u}</span></td></tr>`;
+    rows += `<tr><td>${'xyz'[i]}</td><td><span id="b-${i}">${fmtTo(b[i], bsd[i])}</span> ${u}` +
+            `<span class="sd">± <span id="b_stddev-${i}">${fmtSd(bsd[i])}</span> ${u}</span></td></tr>`;
   }
   $('b').innerHTML = rows;
 
