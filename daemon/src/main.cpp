@@ -1,6 +1,7 @@
 // magcald: reads a magnetometer through a USB-serial bridge, keeps calibration sessions, fits
 // them and serves it all over HTTP. Threads: one runs the Asio io_context (serial reads, the
-// simulator, timers, signals); the HTTP server runs its own accept loop and worker pool.
+// simulator, timers, signals); the HTTP server runs its own accept loop and worker pool; the
+// live fit (live_fit.hpp) fits the collecting session every 2 s on a thread of its own.
 #include <signal.h>
 
 #include <atomic>
