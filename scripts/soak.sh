@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Soak test of magcald (not in CI): SOAK_SECONDS (default an hour) of the built-in simulator at
 # 160 Hz with the page open in headless Chromium (tests/browser/hold_page.mjs: the real page,
-# its /events stream, the new samples every second (/samples?from=N), its redraws; it fails if the page
+# its /events stream, the new samples every 2 s (/samples?from=N), its redraws; it fails if the page
 # errs or stops following) and a rig script polling /status every second, in sessions of
 # SOAK_SESSION_SECONDS, each fitted at its end. Every 10 s the daemon's RSS, open fds and CPU
 # time go into a CSV. At the end: sequence gaps must be 0, every session must have collected at

@@ -70,6 +70,10 @@ export function renderGuide(coverage, current) {
 // The sensor as a flat box in a fixed view (its X, Y, Z axes labelled) with the field's
 // direction in its axes as an arrow.
 function drawGlyph(canvas, direction, what) {
+  // Redrawn only when the arrow would move (status comes 4 times a second).
+  const key = direction ? direction.map((v) => v.toFixed(2)).join(',') : 'none';
+  if (canvas.dataset.drawn === key && canvas.width > 0) return;
+  canvas.dataset.drawn = key;
   const label = direction ? `field ${what}: along the sensor's ${axisName(direction)} axis ` +
                                 `(${direction.map((v) => v.toFixed(2)).join(', ')})`
                           : `field ${what}: not known yet`;

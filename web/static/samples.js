@@ -5,7 +5,9 @@
 import { api } from './api.js';
 import { setSamples } from './plots.js';
 
-const SAMPLES_REFRESH_MS = 1000;  // fetch period while collecting (each fetch: the new rows only)
+// Fetch period while collecting (each fetch: the new rows only). Every fetch redraws the eight
+// plots, most of the page's CPU; 2 s matches the live fit's period.
+const SAMPLES_REFRESH_MS = 2000;
 
 let buffer = new Float64Array(3 * 1024);  // x y z interleaved; grows by doubling
 let count = 0;
