@@ -543,6 +543,13 @@ async function partOpen(context) {
     check(body === expected, `download ${name} equals GET /result${format ? `?format=${format}` : ''}`);
   }
 
+  const [csvName, csvBody] = await downloadText(page, 'a[data-format="samples"]');
+  check(csvBody === await apiText(base, '/samples') && csvName.endsWith('-samples.csv'),
+        `download ${csvName} equals GET /samples (${csvRows(csvBody)} rows)`);
+  const history = await page.locator('#history tr[data-session]').count();
+  const sessions = (await apiJson(base, '/sessions')).sessions.length;
+  check(history === sessions && history >= 1, `the session history lists every session (${history})`);
+
   // The autopilot frame options on the page reach the export.
   await page.check('#export-external');
   await page.fill('#export-orient', '2');
