@@ -22,7 +22,8 @@ add_library(magcald_core STATIC
   src/results_route.cpp
   src/fit_inputs.cpp
   src/device_identity.cpp
-  src/result_hook.cpp)
+  src/result_hook.cpp
+  src/live_fit.cpp)
 target_include_directories(magcald_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(magcald_core
   PUBLIC magcal_web magcal_protocol magcal_sim magcal_fit magcal_report

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <sstream>
 
 #include "device_identity.hpp"
 #include "magcal/fit/fit.hpp"
@@ -349,6 +351,7 @@ json DaemonService::status() {
       {"counters", counters},
       {"storage", std::move(store["storage"])},
       {"latest_result", std::move(store["latest_result"])},
+      {"live_fit", live_fit_ != nullptr ? live_fit_->status_json() : json(nullptr)},
       {"auth_required", auth_required_},
   };
 }

@@ -1,6 +1,7 @@
 // magcald: reads a magnetometer through a USB-serial bridge, keeps calibration sessions, fits
 // them and serves it all over HTTP. Threads: one runs the Asio io_context (serial reads, the
-// simulator, timers, signals); the HTTP server runs its own accept loop and worker pool.
+// simulator, timers, signals); the HTTP server runs its own accept loop and worker pool; the
+// live fit (live_fit.hpp) fits the collecting session every 2 s on a thread of its own.
 #include <signal.h>
 
 #include <algorithm>
@@ -21,6 +22,7 @@
 
 #include "daemon_service.hpp"
 #include "device_reader.hpp"
+#include "live_fit.hpp"
 #include "log.hpp"
 #include "magcal/sim/simulator.hpp"
 #include "magcal/web/service.hpp"
@@ -224,10 +226,12 @@ int run(const Options& options, const std::vector<std::string>& args) {
 
   std::optional<ResultHook> hook;  // declared before the service, so it outlives it
   if (!options.on_result.empty()) hook.emplace(options.on_result, options.on_result_timeout);
+  LiveFit live_fit(store, device);  // declared before the service, so it outlives it
   DaemonService service(store, device, token.has_value());
   DeviceRoutes device_routes(device, store);
   service.set_device_routes(&device_routes);
   service.set_acceptance(options.acceptance);
+  service.set_live_fit(&live_fit);
   if (hook) service.set_result_hook(&*hook, options.state_dir);
   magcal::web::ServerOptions server_options;
   server_options.host = options.listen_host;

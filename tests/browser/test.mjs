@@ -1,19 +1,32 @@
 // Browser test of the page magcald serves: Debian's Chromium (/usr/bin/chromium, headless)
-// driven by playwright-core, against the real daemon on its simulator.
+// driven by playwright-core, against the real daemon on its simulator; axe-core (npm) checks
+// accessibility in every state (0 violations; the runs go to DIR/axe.json).
 //
 //   node test.mjs --magcald PATH --out DIR
 //
 // Part 1 (no token): the page loads and streams status; Start fills the coverage map while
-// collecting; Stop and Fit from the page work; the plots draw min(samples, cap) points; the
-// result on the page equals GET /result; the downloads equal the exports; an API error is shown.
+// collecting; the live fit updates, calibrates the cloud and says "ready to stop"; samples come
+// incrementally (/samples?from=N, no sample sent twice); Stop and Fit from the page work; the
+// plots draw min(samples, cap) points; the result on the page equals GET /result; the downloads
+// (with the autopilot frame options) equal the exports; an API error is shown; a new session
+// after a result labels the old result as another session's and never applies it, a fit while
+// collecting is preliminary, Verify shows POST /verify.
+// Part 3 (restart): the daemon stopped and started again with the page open — everything live is
+// marked stale at once, buttons disabled, retries back off, and all is live again afterwards.
+// Part 4 (cap=45): the guidance names the missing hemisphere in the sensor's terms.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
-// of the tab does not ask again. Screenshots go to DIR.
+// of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
 import fs from 'node:fs';
 import net from 'node:net';
 import os from 'node:os';
 import path from 'node:path';
+import { createRequire } from 'node:module';
 import { chromium } from 'playwright-core';
+
+// axe-core (npm, from the committed lock) is evaluated into the page through the DevTools
+// protocol, which the page's CSP ('self' only) does not govern, so the page is checked as served.
+const AXE_SOURCE = fs.readFileSync(createRequire(import.meta.url).resolve('axe-core/axe.min.js'), 'utf8');
 
 const CHROMIUM = '/usr/bin/chromium';
 const SIM_RATE_HZ = 200;
@@ -35,6 +48,7 @@ const magcald = path.resolve(argument('magcald'));
 const outDir = path.resolve(argument('out'));
 fs.mkdirSync(outDir, { recursive: true });
 
+const axeRuns = [];  // {state, violations} of every accessibility check, written to axe.json
 let passed = 0;
 function check(condition, what, detail = '') {
   if (!condition) throw new Error(`FAILED: ${what}${detail ? ` — ${detail}` : ''}`);
@@ -73,32 +87,41 @@ const cleanups = [];  // run in reverse at the end, failure or not
 const daemons = [];   // child processes, killed outright if the whole test hangs
 
 // Last resort: a hung browser or daemon must not outlive the test.
-const HARD_LIMIT_MS = 240000;
+const HARD_LIMIT_MS = 420000;
 setTimeout(() => {
   console.error(`FAILED: the test did not finish within ${HARD_LIMIT_MS / 1000} s`);
   for (const child of daemons) child.kill('SIGKILL');
   process.exit(1);  // playwright kills the browser it launched when node exits
 }, HARD_LIMIT_MS).unref();
 
-async function startDaemon(name, extraArgs = []) {
-  const stateDir = fs.mkdtempSync(path.join(os.tmpdir(), `magcal-browser-${name}-`));
-  cleanups.push(() => fs.rmSync(stateDir, { recursive: true, force: true }));
-  const port = await freePort();
-  const args = ['--device', `sim:rate=${SIM_RATE_HZ}`, '--listen', `127.0.0.1:${port}`,
+// Starts magcald on its simulator. `again` ({port, stateDir} of a daemon that was stopped)
+// restarts it on the same port and state dir, as systemd would. Returns {base, port, stateDir,
+// stop(signal)}; stop() resolves once the process has exited.
+async function startDaemon(name, extraArgs = [], again = null, simExtra = '') {
+  const stateDir = again ? again.stateDir : fs.mkdtempSync(path.join(os.tmpdir(), `magcal-browser-${name}-`));
+  if (!again) cleanups.push(() => fs.rmSync(stateDir, { recursive: true, force: true }));
+  const port = again ? again.port : await freePort();
+  // gain=2: the HMC5883L's ±1.9 Ga range, at which the simulator reads an Earth-like field (28 µT),
+  // so a good capture can pass every check.
+  const args = ['--device', `sim:rate=${SIM_RATE_HZ},gain=2${simExtra}`, '--listen', `127.0.0.1:${port}`,
                 '--state-dir', stateDir, ...extraArgs.map((a) => a.replace('{state}', stateDir))];
-  const log = fs.openSync(path.join(outDir, `magcald-${name}.log`), 'w');
+  const log = fs.openSync(path.join(outDir, `magcald-${name}${again ? '-again' : ''}.log`), 'w');
   const child = spawn(magcald, args, { stdio: ['ignore', log, log] });
   daemons.push(child);
   let exited = null;
-  child.on('exit', (code, signal) => {
+  const exit = new Promise((resolve) => child.on('exit', (code, signal) => {
     exited = { code, signal };
-  });
-  cleanups.push(async () => {
-    if (exited) return;
-    child.kill('SIGTERM');
-    for (let i = 0; i < 50 && !exited; i++) await sleep(100);
-    if (!exited) child.kill('SIGKILL');
-  });
+    resolve(exited);
+  }));
+  const stop = async (signal = 'SIGTERM') => {
+    if (exited) return exited;
+    child.kill(signal);
+    const timer = setTimeout(() => child.kill('SIGKILL'), 10000);
+    const how = await exit;
+    clearTimeout(timer);
+    return how;
+  };
+  cleanups.push(() => stop());
   const base = `http://127.0.0.1:${port}`;
   await waitFor(`magcald (${name}) to answer /health`, async () => {
     if (exited) throw new Error(`magcald exited early: ${JSON.stringify(exited)}; see magcald-${name}.log`);
@@ -109,7 +132,7 @@ async function startDaemon(name, extraArgs = []) {
       return false;
     }
   }, 15000, 100);
-  return { base, stateDir };
+  return { base, port, stateDir, stop };
 }
 
 async function apiJson(base, pathname, headers = {}) {
@@ -139,6 +162,18 @@ function csvRows(text) {
 }
 
 // ------------------------------------------------------------------ page helpers
+
+// axe-core's WCAG 2 A/AA rules on the page as it is now: 0 violations.
+async function checkAxe(page, state) {
+  if (!(await page.evaluate(() => typeof window.axe === 'object'))) await page.evaluate(`${AXE_SOURCE}\n;0`);
+  const violations = await page.evaluate(async () => {
+    const outcome = await window.axe.run(document, { resultTypes: ['violations'],
+                                                     runOnly: { type: 'tag', values: ['wcag2a', 'wcag2aa', 'wcag21aa', 'best-practice'] } });
+    return outcome.violations.map((v) => ({ id: v.id, impact: v.impact, nodes: v.nodes.slice(0, 4).map((n) => `${n.target.join(' ')}: ${n.failureSummary}`) }));
+  });
+  axeRuns.push({ state, violations });
+  check(violations.length === 0, `axe: 0 violations — ${state}`, JSON.stringify(violations, null, 1));
+}
 
 const text = (page, selector) => page.locator(selector).first().textContent();
 const data = (page, selector, key) =>
@@ -278,16 +313,20 @@ async function collectAndStop(page, base, headers, minSamples, tag, whileCollect
   const status = await apiJson(base, '/status', headers);
   check(status.session.state === 'stopped' && status.session.stop_reason === 'requested',
         `${tag}: Stop from the page stopped the session (stop_reason requested)`);
+  // The map says which coverage it shows (the live fit's once there is one, else the
+  // session's estimate); it must be exactly that one of the daemon's.
+  const source = await data(page, '#coverage', 'source');
+  const coverage = source === 'live' ? status.live_fit.coverage : status.session.coverage;
   await waitFor('the page to show the final coverage',
-                async () => Number(await data(page, '#coverage', 'hit')) === status.session.coverage.regions_hit);
+                async () => Number(await data(page, '#coverage', 'hit')) === coverage.regions_hit);
   let lit = '';
   try {
-    await waitFor('the lit cells to match', async () => (lit = await litCells(page)) === status.session.coverage.hit, 5000);
+    await waitFor('the lit cells to match', async () => (lit = await litCells(page)) === coverage.hit, 5000);
   } catch (_) {
     // reported by the check below, with both strings
   }
-  check(lit === status.session.coverage.hit, `${tag}: lit map cells are exactly the hit regions`,
-        `page ${lit}\n/status ${status.session.coverage.hit}`);
+  check(lit === coverage.hit, `${tag}: lit map cells are exactly the hit regions (${source} coverage)`,
+        `page ${lit}\n/status ${coverage.hit}`);
   await waitFor('the final sample count', async () => (await text(page, '#samples')) === String(status.session.samples));
   check(true, `${tag}: sample count on the page equals /status (${status.session.samples})`);
   check(status.session.label === `browser ${tag}`, `${tag}: the label typed on the page names the session`);
@@ -319,6 +358,95 @@ async function fitAndCompare(page, base, headers, model, form, tag) {
   return result;
 }
 
+// The live fit while collecting: it updates, the page shows the daemon's figures, the cloud is
+// calibrated by it, and "ready to stop" comes once every check passes.
+async function checkLiveFit(page, base) {
+  const seen = [];
+  let matched = null;
+  await waitFor('two live fits on the page', async () => {
+    const shown = Number(await text(page, '#live-samples').catch(() => 'NaN'));
+    if (Number.isFinite(shown) && !seen.includes(shown)) seen.push(shown);
+    if (!matched && Number.isFinite(shown)) {
+      const fit = (await apiJson(base, '/status')).live_fit;
+      const b = await page.locator('[id^="live-b-"]').allTextContents();
+      // Same fit on both sides (the next one may land between the two reads).
+      if (fit && fit.samples === Number(await text(page, '#live-samples'))) matched = { fit, b };
+    }
+    return seen.length >= 2 && matched;
+  }, 30000, 200);
+  check(seen[1] > seen[0], `live: the live fit updates while collecting (fitted on ${seen.join(' → ')} samples)`);
+  const { fit, b } = matched;
+  const bOk = b.every((shown, i) => {
+    const [value, sd] = shown.split('±').map((t) => t.trim());
+    return agrees(value, fit.calibration.b[i]) && agrees(sd, fit.calibration.b_stddev[i]);
+  });
+  check(bOk, `live: b on the page is the daemon's live fit (${b.join('; ')} ${fit.units})`, JSON.stringify(fit.calibration.b));
+  await waitFor('the live calibration in the plots',
+                async () => (await data(page, '#figure-card', 'calibration')).startsWith(`live ${fit.session_id}`) &&
+                            Number(await data(page, '#cal-3d', 'points')) > 0);
+  check(true, 'live: the calibrated cloud uses the live fit while collecting');
+  const rows = await page.locator('#live-checks tr[data-code]').count();
+  check(rows === fit.quality.checks.length && rows >= 5, `live: every quality figure is shown beside its limit (${rows})`);
+  await waitFor('ready to stop', async () => (await data(page, '#live-card', 'state')) === 'ready', 60000, 250);
+  const ready = await text(page, '#live-ready');
+  const passes = await page.locator('#live-checks tr[data-code]').evaluateAll((trs) => trs.map((tr) => tr.dataset.pass));
+  const status = await apiJson(base, '/status');
+  check(ready.startsWith('Ready to stop') && passes.every((p) => p === 'true') && status.live_fit.ready_to_stop,
+        `live: "ready to stop" once coverage and quality pass ("${ready}")`);
+  await waitFor('the live coverage on the map', async () => (await data(page, '#coverage', 'source')) === 'live');
+  check(true, 'live: the map shows the live fit\'s coverage (the result\'s definition)');
+  await checkAxe(page, 'collecting, live fit ready to stop');
+}
+
+// Every /samples reply the page receives: its from, session and next headers, and its rows.
+function watchSamples(page) {
+  const replies = [];
+  page.on('response', (response) => {
+    const url = new URL(response.url());
+    if (url.pathname !== '/samples') return;
+    replies.push(response.text().then((body) => ({
+      from: url.searchParams.get('from'),
+      status: response.status(),
+      session: response.headers()['x-magcal-session'],
+      next: Number(response.headers()['x-magcal-samples-next']),
+      rows: csvRows(body),
+    })));
+  });
+  return replies;
+}
+
+// The page fetched the session's samples incrementally: each fetch starts where the last one
+// ended, carries only the rows after it, and all of them add up to the session once, with no
+// sample sent twice. Then the daemon's side of the contract on its own.
+async function checkIncremental(base, replies, samples) {
+  const status = await apiJson(base, '/status');
+  const mine = replies.filter((r) => r.session === status.session.id);
+  const chain = mine.every((r, k) => r.status === 200 && r.from !== null && r.rows === r.next - Number(r.from) &&
+                                     Number(r.from) === (k === 0 ? 0 : mine[k - 1].next));
+  const sent = mine.reduce((sum, r) => sum + r.rows, 0);
+  check(mine.length >= 3 && chain && sent === samples,
+        `incremental: the page fetched ${samples} samples in ${mine.length} fetches, each from where the ` +
+            `last ended (${mine.map((r) => `${r.from}+${r.rows}`).join(' ')}), no sample sent twice`,
+        JSON.stringify(mine));
+  const full = (await apiText(base, '/samples')).trimEnd().split('\n');
+  const part = await fetch(`${base}/samples?from=100`);
+  const partLines = (await part.text()).trimEnd().split('\n');
+  check(part.headers.get('x-magcal-session') === status.session.id &&
+            part.headers.get('x-magcal-samples-next') === String(samples) &&
+            partLines[0] === full[0] && partLines.slice(1).join('\n') === full.slice(101).join('\n'),
+        `incremental: /samples?from=100 is the header and rows 100..${samples - 1} of /samples, next ${samples}`);
+  const beyond = await fetch(`${base}/samples?from=${samples + 100}`);
+  const beyondText = await beyond.text();
+  check(beyond.status === 200 && beyondText.trimEnd() === full[0] && csvRows(beyondText) === 0,
+        `incremental: from beyond the end gives the header only ("${beyondText.trimEnd()}")`);
+  for (const bad of ['-1', 'abc', '1.5', '', '+3', '99999999999999999999']) {
+    const reply = await fetch(`${base}/samples?from=${encodeURIComponent(bad)}`);
+    const body = await reply.json().catch(() => null);
+    check(reply.status === 400 && body && body.error && body.error.code === 'BAD_REQUEST',
+          `incremental: from="${bad}" is refused with 400 BAD_REQUEST`, JSON.stringify(body));
+  }
+}
+
 // ------------------------------------------------------------------ browser
 
 const CHROMIUM_ARGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
@@ -331,18 +459,22 @@ async function openBrowser() {
     executablePath: CHROMIUM,
     headless: true,
     args: CHROMIUM_ARGS,
-    viewport: { width: 1280, height: 900 },
+    viewport: { width: 1366, height: 768 },
     acceptDownloads: true,
   });
   cleanups.push(() => context.close());
   return context;
 }
 
-function watchPage(page, tag) {
+// Collects page errors, console errors and requests leaving the rig. `allowRefused`: the
+// browser's own console lines for a daemon that is down (the restart part) are expected.
+function watchPage(page, tag, allowRefused = false) {
   const problems = [];
+  const expected = allowRefused ? /status of (401|404|409)|net::ERR_(CONNECTION_REFUSED|CONNECTION_RESET|EMPTY_RESPONSE|INCOMPLETE_CHUNKED_ENCODING)/
+                                : /status of (401|404|409)/;
   page.on('pageerror', (error) => problems.push(`${tag} page error: ${error.message}`));
   page.on('console', (message) => {
-    if (message.type() === 'error' && !/status of (401|404|409)/.test(message.text())) {
+    if (message.type() === 'error' && !expected.test(message.text())) {
       problems.push(`${tag} console error: ${message.text()}`);
     }
   });
@@ -371,10 +503,16 @@ async function partOpen(context) {
   check(await text(page, '#state') === 'idle', 'page shows the idle state');
   check(await data(page, '#device', 'connected') === 'true', 'page shows the simulated device connected');
   check(await page.locator('#token-overlay').isHidden(), 'no token asked when none is configured');
+  await checkAxe(page, 'idle');
 
-  const samples = await collectAndStop(page, base, {}, PART1_SAMPLES, 'open');
+  const replies = watchSamples(page);
+  const samples = await collectAndStop(page, base, {}, PART1_SAMPLES, 'open', () => checkLiveFit(page, base));
+  await checkIncremental(base, await Promise.all(replies), samples);
   check(samples > PART1_CAP, `collected more samples (${samples}) than the drawing cap (${PART1_CAP})`);
-  await checkPlotPoints(page, samples, PART1_CAP, false, 'open, before fit');
+  // Before any fit the session's live fit calibrates the cloud.
+  check((await data(page, '#figure-card', 'calibration')).startsWith('live '),
+        `open, before fit: the calibrated plots use the live fit (${await data(page, '#figure-card', 'calibration')})`);
+  await checkPlotPoints(page, samples, PART1_CAP, true, 'open, before fit');
 
   const result = await fitAndCompare(page, base, {}, 'full', 'upper', 'open');
   await waitFor('the calibrated plots', async () => Number(await data(page, '#cal-3d', 'points')) > 0);
@@ -391,6 +529,12 @@ async function partOpen(context) {
   await page.mouse.up();
   await waitFor('the views to turn', async () => Number(await data(page, '#cal-3d', 'yaw')) !== yaw0, 3000);
   check(true, 'dragging turns the 3-D views');
+  await page.focus('#raw-3d');
+  const yaw1 = Number(await data(page, '#raw-3d', 'yaw'));
+  await page.keyboard.press('ArrowRight');
+  await page.keyboard.press('ArrowRight');
+  await waitFor('the keys to turn the views', async () => Math.abs(Number(await data(page, '#cal-3d', 'yaw')) - yaw1 - 2 * Math.PI / 36) < 2e-3, 3000);
+  check(true, 'the arrow keys turn the 3-D views (5° a press) when one has the focus');
 
   for (const [selector, format] of [['a[data-format="json"]', null], ['a[data-format="c"]', 'c'],
                                     ['a[data-format="ardupilot"]', 'ardupilot'], ['a[data-format="px4"]', 'px4']]) {
@@ -399,11 +543,34 @@ async function partOpen(context) {
     check(body === expected, `download ${name} equals GET /result${format ? `?format=${format}` : ''}`);
   }
 
-  await page.screenshot({ path: path.join(outDir, 'browser-page.png'), fullPage: true });
+  const [csvName, csvBody] = await downloadText(page, 'a[data-format="samples"]');
+  check(csvBody === await apiText(base, '/samples') && csvName.endsWith('-samples.csv'),
+        `download ${csvName} equals GET /samples (${csvRows(csvBody)} rows)`);
+  const history = await page.locator('#history tr[data-session]').count();
+  const sessions = (await apiJson(base, '/sessions')).sessions.length;
+  check(history === sessions && history >= 1, `the session history lists every session (${history})`);
+
+  // The autopilot frame options on the page reach the export.
+  await page.check('#export-external');
+  await page.fill('#export-orient', '2');
+  for (const format of ['ardupilot', 'px4']) {
+    const [name, body] = await downloadText(page, `a[data-format="${format}"]`);
+    const expected = await apiText(base, `/result?format=${format}&external=true&orient=2`);
+    const plain = await apiText(base, `/result?format=${format}`);
+    check(body === expected && body !== plain,
+          `download ${name} with external, orientation 2 equals GET /result?format=${format}&external=true&orient=2`);
+  }
+  await page.uncheck('#export-external');
+  await page.fill('#export-orient', '0');
+
+  await checkAxe(page, 'result shown');
+  await page.screenshot({ path: path.join(outDir, 'browser-page.png') });
+  await page.screenshot({ path: path.join(outDir, 'browser-page-full.png'), fullPage: true });
   await page.setViewportSize({ width: 390, height: 844 });
   await sleep(500);
   await page.screenshot({ path: path.join(outDir, 'browser-page-phone.png'), fullPage: true });
-  await page.setViewportSize({ width: 1280, height: 900 });
+  await checkAxe(page, 'result shown, phone 390×844');
+  await page.setViewportSize({ width: 1366, height: 768 });
 
   // An error from the API is shown: Stop while nothing is collecting answers 409.
   await page.locator('#stop').evaluate((button) => {
@@ -413,7 +580,184 @@ async function partOpen(context) {
   await waitFor('the error message', async () => !(await page.locator('#error').isHidden()), 5000);
   const error = await text(page, '#error');
   check(/stop: \S+: ./.test(error), `API error is shown on the page ("${error}")`);
+
+  await newSessionAfterResult(page, base, result);
   check(problems.length === 0, 'no page errors, console errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+}
+
+// A new session after a result: the old result is labelled as another session's and is not
+// applied to the new samples; a fit while collecting is preliminary; a fit after Stop on all the
+// samples is the session's own.
+async function newSessionAfterResult(page, base, oldResult) {
+  const old = await apiJson(base, '/status');
+  const oldSession = old.latest_result.session_id;
+  await page.click('#start');
+  await waitFor('the new session', async () => (await text(page, '#state')) === 'collecting');
+  check(await page.locator('#error').isHidden(), 'new session: the error about the old state is gone once the state changed');
+  const fresh = await apiJson(base, '/status');
+  check(fresh.session.id !== oldSession, `new session: a new session id (${fresh.session.id}, was ${oldSession})`);
+  await waitFor('the old result to be labelled', async () => (await data(page, '#result-card', 'binding')) === 'other');
+  const note = await text(page, '#result-binding');
+  await checkAxe(page, 'new session, result of another session');
+  check(note.includes(oldSession) && note.includes(fresh.session.id),
+        `new session: the shown result is labelled as session ${oldSession}'s ("${note}")`);
+  check(await data(page, '#verdict', 'verdict') === oldResult.quality.verdict,
+        'new session: the old verdict stays visible, under that label');
+  await waitFor('new samples in the raw plot', async () => Number(await data(page, '#raw-3d', 'points')) > 0);
+  // Over a few status ticks (it must hold, not flicker): the calibrated plots show nothing, or
+  // this session's own live fit, never the old result.
+  const used = [];
+  for (let i = 0; i < 8; i++) {
+    used.push([await data(page, '#figure-card', 'calibration'), Number(await data(page, '#cal-3d', 'points'))]);
+    await sleep(150);
+  }
+  check(used.every(([key, n]) => (key === 'none' && n === 0) || key.startsWith(`live ${fresh.session.id}`)) &&
+            await data(page, '#result-card', 'binding') === 'other',
+        `new session: the old K, b are not applied to the new samples (${[...new Set(used.map(([k]) => k))].join(', ')})`);
+
+  await waitFor('some samples', async () => Number(await text(page, '#samples')) >= 100, 30000);
+  const seq0 = fresh.latest_result.result_seq;
+  await page.click('#fit');
+  await waitFor('the preliminary fit', async () => {
+    const s = await apiJson(base, '/status');
+    return s.latest_result.result_seq > seq0 && s.latest_result.session_id === fresh.session.id;
+  });
+  await waitFor('the preliminary label', async () => (await data(page, '#result-card', 'binding')) === 'preliminary');
+  const prelim = await text(page, '#result-binding');
+  check(/^Preliminary: fitted on \d+ of \d+ samples/.test(prelim),
+        `new session: a fit while collecting is labelled preliminary ("${prelim}")`);
+  await waitFor('the calibrated plots', async () => Number(await data(page, '#cal-3d', 'points')) > 0 &&
+                                                 (await data(page, '#figure-card', 'calibration')).includes(fresh.session.id));
+  check(true, 'new session: the session\'s own fit (preliminary, or its newer live fit) calibrates its samples');
+
+  await page.click('#stop');
+  await waitFor('stopped', async () => (await text(page, '#state')) === 'stopped');
+  check(await data(page, '#result-card', 'binding') === 'preliminary',
+        'new session: after Stop, a fit on fewer samples than the session holds is still preliminary');
+  // Verify from the page: the newest calibration applied unchanged to this session's samples.
+  await page.click('#verify');
+  await waitFor('the verification', async () => !(await page.locator('#verify-result').isHidden()), 15000);
+  const verification = await apiPost(base, '/verify', {}, { calibration: 'latest' });
+  const shownRadius = await text(page, '#verify-radius');
+  const shownRms = await text(page, '#verify-rms');
+  check(agrees(shownRadius, verification.verification.radius) && agrees(shownRms, verification.residuals.rms),
+        `new session: Verify shows POST /verify's sphere radius ${shownRadius} and residual rms ${shownRms}`);
+  await checkAxe(page, 'preliminary result, verification shown');
+
+  await page.click('#fit');
+  await waitFor('the final label', async () => (await data(page, '#result-card', 'binding')) === 'current', 15000);
+  check(await page.evaluate(() => document.activeElement && document.activeElement.id) === 'fit',
+        'new session: the focus stays on Fit after its request');
+  const final = await apiJson(base, '/result');
+  const stopped = await apiJson(base, '/status');
+  check(final.samples.total === stopped.session.samples,
+        `new session: a fit after Stop on all ${final.samples.total} samples is the session's own result`);
+  await checkResultMatches(page, final, 'new session');
+}
+
+// ------------------------------------------------------------------ part 4: guidance
+
+// A session that only ever sees a 45° cap around the sensor's +Z: the guidance names the missing
+// hemisphere in the sensor's terms (−Z along the field), the "wanted" glyph points there, and the
+// current-direction marker and the "now" glyph sit inside the cap.
+async function partGuidance(context) {
+  const { base } = await startDaemon('cap', [], null, ',cap=45');
+  const page = await context.newPage();
+  const problems = watchPage(page, 'cap');
+  await page.goto(`${base}/`);
+  await waitFor('the live stream', async () => (await data(page, 'body', 'connection')) === 'live');
+  await page.click('#start');
+  await waitFor('the live fit of the cap', async () => (await data(page, '#coverage', 'source')) === 'live' &&
+                                                      Number(await text(page, '#samples')) >= 400, 30000);
+  const guide = await text(page, '#guide-text');
+  const axis = await data(page, '#guide', 'axis');
+  const want = (await data(page, '#guide', 'want')).split(',').map(Number);
+  check(axis === '-z' && guide.includes('−Z axis') && want[2] < -0.5,
+        `guidance: a 45° cap around +Z asks for the missing hemisphere ("${guide}", wanted ${want.join(', ')})`);
+  const wantLabel = await page.locator('#glyph-want').getAttribute('aria-label');
+  check(/−Z axis/.test(wantLabel) && await page.locator('#glyph-want').getAttribute('role') === 'img',
+        `guidance: the wanted-pose glyph is an image pointing along −Z ("${wantLabel}")`);
+  const now = (await data(page, '#glyph-now', 'direction')).split(',').map(Number);
+  const marker = (await data(page, '#coverage', 'marker')).split(',').map(Number);
+  check(now.length === 3 && now[2] > 0.4 && marker.length === 2 && marker[1] > 0.4,
+        `guidance: the current direction (glyph ${now.join(', ')}, map marker lon ${marker[0]}°, z ${marker[1]}) is inside the cap`);
+  await page.screenshot({ path: path.join(outDir, 'browser-guidance.png') });
+  await checkAxe(page, 'guidance for a 45° cap');
+  await page.click('#stop');
+  await waitFor('stopped', async () => (await text(page, '#state')) === 'stopped');
+  check(problems.length === 0, 'guidance: no page errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+}
+
+// ------------------------------------------------------------------ part 3: daemon restart
+
+// The daemon stopped (SIGTERM) and started again with the page open: at once everything live is
+// marked stale, the banner says since when, the buttons are disabled, a request that failed says
+// so; retries back off; after the restart everything is live again and the stale error is gone.
+async function partRestart(context) {
+  const daemon = await startDaemon('restart');
+  const { base } = daemon;
+  const page = await context.newPage();
+  const problems = watchPage(page, 'restart', true);
+  const attempts = [];  // times of the page's /events requests
+  page.on('request', (request) => {
+    if (new URL(request.url()).pathname === '/events') attempts.push(Date.now());
+  });
+  await page.goto(`${base}/`);
+  await waitFor('the live stream', async () => (await data(page, 'body', 'connection')) === 'live');
+  await page.click('#start');
+  await waitFor('samples arriving', async () => Number(await text(page, '#samples')) >= 50, 30000);
+  check(!(await page.locator('#stop').isDisabled()), 'restart: Stop is enabled while collecting');
+
+  const killedAt = Date.now();
+  const how = await daemon.stop('SIGTERM');
+  check(how.code === 0, `restart: magcald stopped on SIGTERM (${JSON.stringify(how)})`);
+  await waitFor('the page to see the daemon gone', async () => (await data(page, 'body', 'connection')) === 'down', 5000, 50);
+  const seenMs = Date.now() - killedAt;
+  const banner = await text(page, '#conn-banner');
+  check(!(await page.locator('#conn-banner').isHidden()) && /^Daemon unreachable since \d\d:\d\d:\d\d/.test(banner),
+        `restart: the banner says since when (“${banner}”), ${seenMs} ms after the daemon exited`);
+  const live = await page.locator('.live').evaluateAll((els) => els.map((el) => [el.id || el.className, el.dataset.stale,
+                                                                                   getComputedStyle(el).filter]));
+  check(live.length >= 8 && live.every(([, stale, filter]) => stale === 'true' && filter.includes('grayscale')),
+        `restart: all ${live.length} live figures are marked stale and greyed`, JSON.stringify(live));
+  const disabled = await page.locator('#start, #stop, #fit').evaluateAll((els) => els.map((el) => el.disabled));
+  check(disabled.every(Boolean), 'restart: Start, Stop and Fit are disabled while the daemon is unreachable');
+  check(await data(page, '#device', 'connected') === 'unknown' && await text(page, '#frame-age') === '—',
+        'restart: the device and the last-frame age are unknown, not frozen');
+
+  // A request made while it is down (Enter in a form) fails and says so.
+  await page.locator('#fit-form').evaluate((form) => form.requestSubmit());
+  await waitFor('the network error', async () => !(await page.locator('#error').isHidden()), 5000);
+  const error = await text(page, '#error');
+  check(await data(page, '#error', 'code') === 'NETWORK', `restart: the failed request is shown ("${error}")`);
+
+  // Retries back off: each wait about twice the one before (jitter is ±10 %).
+  await waitFor('four retries', async () => attempts.filter((t) => t > killedAt).length >= 4, 30000);
+  const times = attempts.filter((t) => t > killedAt);
+  const gaps = times.slice(1).map((t, i) => t - times[i]);
+  check(gaps.slice(0, 3).every((gap, i) => i === 0 || gap >= 1.5 * gaps[i - 1]),
+        `restart: retries back off (gaps ${gaps.join(', ')} ms)`);
+  // After the timing check: axe blocks the page's main thread for a while.
+  await checkAxe(page, 'daemon unreachable');
+  await page.screenshot({ path: path.join(outDir, 'browser-unreachable.png') });
+
+  const again = await startDaemon('restart', [], daemon);
+  const restartedAt = Date.now();
+  await waitFor('the page to reconnect', async () => (await data(page, 'body', 'connection')) === 'live', 20000, 50);
+  check(true, `restart: the page reconnected ${Date.now() - restartedAt} ms after the daemon answered again`);
+  const status = await apiJson(again.base, '/status');
+  await waitFor('the state after the restart', async () => (await text(page, '#state')) === status.state);
+  check(await page.locator('#conn-banner').isHidden(), 'restart: the banner is gone');
+  const stale = await page.locator('[data-stale]').count();
+  check(stale === 0, `restart: nothing is marked stale any more (${stale})`);
+  check(await page.locator('#error').isHidden(), 'restart: the network error is cleared once the daemon is reachable');
+  check(status.session.stop_reason === 'daemon_restart' && !(await page.locator('#start').isDisabled()) &&
+            await page.locator('#stop').isDisabled() && !(await page.locator('#fit').isDisabled()),
+        `restart: buttons follow the restarted daemon (session ${status.session.state}, ${status.session.stop_reason})`);
+  check(await data(page, '#device', 'connected') === 'true', 'restart: the device pill is live again');
+  check(problems.length === 0, 'restart: no page errors or requests leaving the rig', problems.join('; '));
   await page.close();
 }
 
@@ -434,6 +778,7 @@ async function partToken(context) {
   await page.goto(`${base}/`);
   await waitFor('the token form', async () => !(await page.locator('#token-overlay').isHidden()), 10000);
   check(true, 'the page asks for the token');
+  await checkAxe(page, 'token asked for');
   await page.fill('#token', token);
   await page.click('#token-submit');
   await waitFor('the live stream with the token', async () => (await data(page, '#stream', 'state')) === 'live');
@@ -477,6 +822,8 @@ try {
   check(fs.existsSync(magcald), `magcald exists (${magcald})`);
   const context = await openBrowser();
   await partOpen(context);
+  await partRestart(context);
+  await partGuidance(context);
   await partToken(context);
 } catch (error) {
   failed = true;
@@ -490,5 +837,6 @@ try {
     }
   }
 }
+fs.writeFileSync(path.join(outDir, 'axe.json'), `${JSON.stringify(axeRuns, null, 1)}\n`);
 console.log(`${passed} checks passed${failed ? ', then one failed' : ''}; screenshots in ${outDir}`);
 process.exit(failed ? 1 : 0);

@@ -1,0 +1,75 @@
+// Small DOM and number helpers shared by the page's modules.
+
+export const $ = (id) => document.getElementById(id);
+
+// Six significant digits (three for ± values): the browser test compares these strings with
+// /result, to the precision printed.
+export function fmt(value, digits = 6) {
+  if (typeof value !== 'number' || !Number.isFinite(value)) return '—';
+  if (value === 0) return '0';
+  const magnitude = Math.abs(value);
+  if (magnitude >= 1e-3 && magnitude < 1e6) return value.toPrecision(digits);
+  return value.toExponential(digits - 1);
+}
+
+// A value with its standard deviation: the value to the digit of the ± value's second
+// significant digit, e.g. fmtPm(-12.34567, 0.0321) = "-12.346 ± 0.032".
+export function fmtPm(value, sd) {
+  if (typeof value !== 'number' || !Number.isFinite(value)) return '—';
+  if (typeof sd !== 'number' || !Number.isFinite(sd) || sd <= 0) return fmt(value, 4);
+  const decimals = Math.max(0, Math.min(12, 1 - Math.floor(Math.log10(sd))));
+  return `${value.toFixed(decimals)} ± ${sd.toFixed(decimals)}`;
+}
+
+// Display names of the JSON's unit spellings (magcal/units.hpp), as an operator reads them.
+const UNIT_NAMES = { uT: 'µT', gauss: 'G', mG: 'mG', counts: 'counts' };
+export const unitName = (units) => UNIT_NAMES[units] || units || '';
+
+// The value alone to the precision its ± value carries (as fmtPm), and the ± value to two
+// significant digits; for values shown in one place and their ± in another.
+export function fmtTo(value, sd) {
+  return fmtPm(value, sd).split(' ± ')[0];
+}
+export function fmtSd(sd) {
+  if (typeof sd !== 'number' || !Number.isFinite(sd)) return '—';
+  if (sd === 0) return '0';
+  return sd >= 1e-3 && sd < 1e6 ? sd.toPrecision(2) : sd.toExponential(1);
+}
+
+// Two or three significant digits, for axis scales.
+export function fmtShort(value) {
+  const magnitude = Math.abs(value);
+  if (magnitude >= 100) return value.toFixed(0);
+  if (magnitude >= 1) return value.toPrecision(3);
+  return value.toPrecision(2);
+}
+
+// "hh:mm:ss" of a Date, local time (what the operator's clock shows).
+export function clockTime(date) {
+  return date.toLocaleTimeString('en-GB', { hour12: false });
+}
+
+export function setText(id, text) {
+  const el = $(id);
+  if (el && el.textContent !== text) el.textContent = text;
+}
+
+export function escapeHtml(text) {
+  return String(text).replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
+}
+
+// First defined value among the dotted paths (tolerates small differences in the JSON).
+export function pick(object, ...paths) {
+  for (const path of paths) {
+    let node = object;
+    for (const key of path.split('.')) {
+      node = node == null ? undefined : node[key];
+    }
+    if (node !== undefined && node !== null) return node;
+  }
+  return undefined;
+}
+
+export function sleep(ms) {
+  return new Promise((resolve) => setTimeout(resolve, ms));
+}
