@@ -148,7 +148,28 @@ TEST_F(ApiDoc, StatusKeysAreExactlyTheDocumentedOnes) {
   const json status = daemon_->status();
   ASSERT_TRUE(status["latest_result"].is_object());
   Keys produced;
-  collect_keys(status, "", {"session"}, produced);
+  collect_keys(status, "", {"session", "live_fit"}, produced);
+  EXPECT_EQ(produced, documented) << difference(produced, documented);
+}
+
+// live_fit has its own sketch under /status; its calibration, verification, coverage and quality
+// are the result's (checked as leaves here), the rest is its own.
+TEST_F(ApiDoc, LiveFitKeysAreExactlyTheDocumentedOnes) {
+  const std::string status_text = section(api_md(), "## /status");
+  const auto intro = status_text.find("`live_fit` is the daemon's own fit");
+  ASSERT_NE(intro, std::string::npos) << "the live_fit paragraph was not found in web/API.md";
+  const Keys opaque = {"calibration", "verification", "coverage", "quality"};
+  Keys documented;
+  for (const auto& key : sketch_keys(json_sketch(status_text.substr(intro)))) {
+    const auto dot = key.find('.');
+    if (dot == std::string::npos || opaque.count(key.substr(0, dot)) == 0) documented.insert(key);
+  }
+  ASSERT_TRUE(
+      wait_until([&] { return daemon_->status()["live_fit"].contains("calibration"); }, 30s))
+      << daemon_->status()["live_fit"].dump();
+  const json live = daemon_->status()["live_fit"];
+  Keys produced;
+  collect_keys(live, "", opaque, produced);
   EXPECT_EQ(produced, documented) << difference(produced, documented);
 }
 
