@@ -3,8 +3,9 @@
 #  - MAGCAL_FUZZ=ON (clang): libFuzzer programs ${CMAKE_BINARY_DIR}/fuzz/fuzz_<name>, built with
 #    -fsanitize=fuzzer,address,undefined over their own instrumented copy of the decoders.
 #    Run: build/fuzz/fuzz/fuzz_<name> -max_total_time=45 WORKDIR fuzz/corpus/<name>
-#  - MAGCAL_BUILD_TESTS=ON: plain programs fuzz/replay/fuzz_<name>_replay that replay the corpus,
-#    registered as ctest tests fuzz.replay.<name>.
+#  - MAGCAL_BUILD_TESTS=ON: plain programs fuzz/replay/fuzz_<name>_replay that replay the corpus
+#    (the target with replay_main.cpp in place of libFuzzer's main), registered as ctest tests
+#    fuzz.replay.<name>.
 set(MAGCAL_FUZZ_NAMES binary ascii motioncal automatic)
 file(GLOB MAGCAL_PROTOCOL_SOURCES "${CMAKE_CURRENT_SOURCE_DIR}/../protocol/src/*.cpp")
 
@@ -19,7 +20,7 @@ if(MAGCAL_FUZZ)
   target_link_libraries(magcal_protocol_fuzz PUBLIC magcal_units PRIVATE magcal_warnings)
   foreach(name IN LISTS MAGCAL_FUZZ_NAMES)
     add_executable(fuzz_${name} fuzz_decoder.cpp)
-    target_compile_definitions(fuzz_${name} PRIVATE MAGCAL_FUZZ_FORMAT=${name} MAGCAL_LIBFUZZER=1)
+    target_compile_definitions(fuzz_${name} PRIVATE MAGCAL_FUZZ_FORMAT=${name})
     target_compile_options(fuzz_${name} PRIVATE -fsanitize=fuzzer ${_fuzz_sanitizers})
     target_link_options(fuzz_${name} PRIVATE -fsanitize=fuzzer ${_fuzz_sanitizers})
     target_link_libraries(fuzz_${name} PRIVATE magcal_protocol_fuzz magcal_warnings)
@@ -27,7 +28,6 @@ if(MAGCAL_FUZZ)
   endforeach()
   # The ack parser (command.hpp): its own target, seed corpus fuzz/corpus/ack/.
   add_executable(fuzz_ack fuzz_ack.cpp)
-  target_compile_definitions(fuzz_ack PRIVATE MAGCAL_LIBFUZZER=1)
   target_compile_options(fuzz_ack PRIVATE -fsanitize=fuzzer ${_fuzz_sanitizers})
   target_link_options(fuzz_ack PRIVATE -fsanitize=fuzzer ${_fuzz_sanitizers})
   target_link_libraries(fuzz_ack PRIVATE magcal_protocol_fuzz magcal_warnings)
@@ -36,7 +36,7 @@ endif()
 
 if(MAGCAL_BUILD_TESTS)
   foreach(name IN LISTS MAGCAL_FUZZ_NAMES)
-    add_executable(fuzz_${name}_replay fuzz_decoder.cpp)
+    add_executable(fuzz_${name}_replay fuzz_decoder.cpp replay_main.cpp)
     target_compile_definitions(fuzz_${name}_replay PRIVATE MAGCAL_FUZZ_FORMAT=${name})
     target_link_libraries(fuzz_${name}_replay PRIVATE magcal_protocol magcal_warnings)
     set_target_properties(fuzz_${name}_replay PROPERTIES
@@ -44,7 +44,7 @@ if(MAGCAL_BUILD_TESTS)
     add_test(NAME fuzz.replay.${name}
              COMMAND fuzz_${name}_replay ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${name})
   endforeach()
-  add_executable(fuzz_ack_replay fuzz_ack.cpp)
+  add_executable(fuzz_ack_replay fuzz_ack.cpp replay_main.cpp)
   target_link_libraries(fuzz_ack_replay PRIVATE magcal_protocol magcal_warnings)
   set_target_properties(fuzz_ack_replay PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz/replay)
   add_test(NAME fuzz.replay.ack COMMAND fuzz_ack_replay ${CMAKE_CURRENT_SOURCE_DIR}/corpus/ack)

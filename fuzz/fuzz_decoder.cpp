@@ -5,7 +5,7 @@
 //  - counters are consistent: bytes_in == size, frames_ok == samples, discarded <= bytes_in;
 //    binary: every byte is discarded, in a consumed frame, or among the <16 still held
 // Built with libFuzzer when MAGCAL_FUZZ=ON, and always as a plain program that replays the
-// files of a corpus directory (fuzz/corpus/<name>/), registered as a ctest test.
+// files of a corpus directory (fuzz/corpus/<name>/, replay_main.cpp), registered as a ctest test.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -119,37 +119,3 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   }
   return 0;
 }
-
-#ifndef MAGCAL_LIBFUZZER
-// Replays every file of the directories (or files) given: what an ordinary test run does with
-// the corpus, so past crashes stay fixed.
-#include <filesystem>
-#include <fstream>
-#include <iterator>
-
-int main(int argc, char** argv) {
-  namespace fs = std::filesystem;
-  std::size_t replayed = 0;
-  for (int i = 1; i < argc; ++i) {
-    std::vector<fs::path> files;
-    const fs::path arg = argv[i];
-    if (fs::is_directory(arg)) {
-      for (const auto& entry : fs::directory_iterator(arg)) {
-        if (entry.is_regular_file()) files.push_back(entry.path());
-      }
-    } else {
-      files.push_back(arg);
-    }
-    std::sort(files.begin(), files.end());
-    for (const fs::path& file : files) {
-      std::ifstream in(file, std::ios::binary);
-      const std::vector<std::uint8_t> bytes((std::istreambuf_iterator<char>(in)),
-                                            std::istreambuf_iterator<char>());
-      LLVMFuzzerTestOneInput(bytes.data(), bytes.size());
-      ++replayed;
-    }
-  }
-  std::printf("replayed %zu inputs\n", replayed);
-  return replayed > 0 ? 0 : 1;  // an empty corpus is a mistake, not a pass
-}
-#endif
