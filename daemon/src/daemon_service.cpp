@@ -224,23 +224,12 @@ Reply DaemonService::verify(const json& body) {
                        "calibration must be a session id or \"latest\" (the newest fit)");
   report::AcceptanceLimits limits;
   if (auto error = request_acceptance(body, limits)) return *error;
-  const std::string source = body["calibration"].get<std::string>();
-  std::optional<json> stored;
-  std::string source_session = source;
-  if (source == "latest") {
-    stored = store_.latest_result();
-    const json summary = store_.latest_result_summary();
-    if (summary.is_object()) source_session = summary.value("session_id", std::string());
-  } else {
-    stored = store_.session_result(source);
-  }
-  if (!stored)
-    return error_reply(404, "NO_RESULT",
-                       source == "latest" ? std::string("no fit yet; POST /fit first")
-                                          : "session '" + source + "' has no fit (or is unknown)");
+  auto found = stored_result(body["calibration"].get<std::string>(), "no fit yet; POST /fit first");
+  if (auto* refused = std::get_if<Reply>(&found)) return std::move(*refused);
+  const auto& [stored, source_session] = std::get<StoredResult>(found);
   report::AppliedCalibration calibration;
   try {
-    calibration = report::calibration_from_json(*stored);
+    calibration = report::calibration_from_json(stored);
   } catch (const std::invalid_argument& error) {
     return error_reply(422, "BAD_CALIBRATION", error.what());
   }
@@ -259,11 +248,11 @@ Reply DaemonService::verify(const json& body) {
     if (!snapshot)
       return error_reply(409, "NO_SESSION", "there is no session to verify; POST /start first");
   }
-  if (auto error = match_units(*stored, snapshot->session_id, snapshot->samples)) return *error;
+  if (auto error = match_units(stored, snapshot->session_id, snapshot->samples)) return *error;
   const fit::VerificationOutcome outcome = fit::verify_calibration(
       snapshot->samples, calibration.K, calibration.b, calibration.target_field);
   if (!outcome.ok()) return json_reply(422, report::verification_refusal_to_json(*outcome.refusal));
-  json verification = report::verification_to_json(*outcome.result, *stored);
+  json verification = report::verification_to_json(*outcome.result, stored);
   verification["session_id"] = snapshot->session_id;
   verification["calibration_source"] = {{"session_id", source_session}};
   add_session_identity(verification, snapshot->session_id);

@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cstdint>
 #include <string>
+#include <variant>
 
 #include <filesystem>
 #include "device_reader.hpp"
@@ -68,6 +69,15 @@ class DaemonService final : public web::Service {
   std::optional<web::Reply> request_acceptance(const nlohmann::json& body,
                                                report::AcceptanceLimits& limits) const;
 
+  // A stored result and the session it belongs to.
+  struct StoredResult {
+    nlohmann::json result;
+    std::string session_id;
+  };
+  // "latest" (the newest fit) or a session id -> its stored result; 404 NO_RESULT when there is
+  // none, `none_yet` the message for "latest" without any fit (fit_inputs.cpp).
+  std::variant<StoredResult, web::Reply> stored_result(const std::string& source,
+                                                       const char* none_yet);
   // The prior a /fit body names ({"prior": "<session id>"|"latest"}): 400 for a bad field, 404
   // for no such result, 422 for a result that is no prior for a fit in `units` (fit_inputs.cpp).
   std::optional<web::Reply> request_prior(const nlohmann::json& body, Unit units,

@@ -10,6 +10,24 @@ using nlohmann::json;
 using web::error_reply;
 using web::Reply;
 
+std::variant<DaemonService::StoredResult, Reply> DaemonService::stored_result(
+    const std::string& source, const char* none_yet) {
+  std::optional<json> stored;
+  std::string session_id = source;
+  if (source == "latest") {
+    stored = store_.latest_result();
+    const json summary = store_.latest_result_summary();
+    if (summary.is_object()) session_id = summary.value("session_id", std::string());
+  } else {
+    stored = store_.session_result(source);
+  }
+  if (!stored)
+    return error_reply(404, "NO_RESULT",
+                       source == "latest" ? std::string(none_yet)
+                                          : "session '" + source + "' has no fit (or is unknown)");
+  return StoredResult{std::move(*stored), std::move(session_id)};
+}
+
 std::optional<Reply> DaemonService::request_prior(const json& body, Unit units,
                                                   std::optional<report::StoredPrior>& prior,
                                                   std::string& source_session) {
@@ -17,22 +35,11 @@ std::optional<Reply> DaemonService::request_prior(const json& body, Unit units,
   if (!body["prior"].is_string())
     return error_reply(400, "BAD_REQUEST",
                        "prior must be a session id or \"latest\" (the newest fit)");
-  const std::string source = body["prior"].get<std::string>();
-  std::optional<json> stored;
-  source_session = source;
-  if (source == "latest") {
-    stored = store_.latest_result();
-    const json summary = store_.latest_result_summary();
-    if (summary.is_object()) source_session = summary.value("session_id", std::string());
-  } else {
-    stored = store_.session_result(source);
-  }
-  if (!stored)
-    return error_reply(404, "NO_RESULT",
-                       source == "latest" ? std::string("no fit yet to use as the prior")
-                                          : "session '" + source + "' has no fit (or is unknown)");
+  auto stored = stored_result(body["prior"].get<std::string>(), "no fit yet to use as the prior");
+  if (auto* refused = std::get_if<Reply>(&stored)) return std::move(*refused);
+  source_session = std::get<StoredResult>(stored).session_id;
   try {
-    prior = report::prior_from_json(*stored);
+    prior = report::prior_from_json(std::get<StoredResult>(stored).result);
   } catch (const std::invalid_argument& error) {
     return error_reply(422, "BAD_PRIOR", "the prior's result: " + std::string(error.what()));
   }
