@@ -59,6 +59,7 @@ find_package(nlohmann_json 3.10 REQUIRED)
 find_package(Threads REQUIRED)
 
 add_subdirectory(units)
+add_subdirectory(cli)
 add_subdirectory(fit)
 add_subdirectory(protocol)
 add_subdirectory(report)

@@ -1,0 +1,3 @@
+add_executable(cli_option_table_test option_table_test.cpp)
+target_link_libraries(cli_option_table_test PRIVATE magcal_cli magcal_warnings GTest::gtest_main)
+gtest_discover_tests(cli_option_table_test)
