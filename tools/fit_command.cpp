@@ -14,9 +14,11 @@
 #include <string>
 #include <string_view>
 #include <system_error>
+#include <vector>
 
 #include "accept_option.hpp"
 #include "commands.hpp"
+#include "magcal/cli/option_table.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
@@ -24,9 +26,9 @@
 namespace magcal::tools {
 namespace {
 
-constexpr const char* kFitUsage =
-    "usage: magcal fit [options] FILE|-\n"
-    "\n"
+constexpr const char* kFitUsageLine = "usage: magcal fit [options] FILE|-";
+
+constexpr const char* kFitAbout =
     "Fits a magnetometer calibration C = K (m - b) to the samples in FILE (or stdin with '-')\n"
     "and prints the result JSON on stdout. Exit status: 0 a result (read quality.verdict:\n"
     "good, marginal or poor), 1 the data cannot determine a calibration (the refusal JSON is\n"
@@ -38,40 +40,7 @@ constexpr const char* kFitUsage =
     "header (a line without numbers) are skipped; a header naming magnetometer columns (mx,\n"
     "mag_x, magX, ...) selects them. Also read: Arduino serial-monitor timestamps\n"
     "('12:01:02.345 -> '), MotionCal 'Raw:' lines, JSON lines ({\"mx\": ..} or {\"mag\": [..]}),\n"
-    "and gzip files (FILE ending in .gz).\n"
-    "\n"
-    "options:\n"
-    "  --model M        auto (default: the richest model the data supports), offset (hard iron\n"
-    "                   only), diagonal (axis-aligned ellipsoid) or full (general ellipsoid)\n"
-    "  --form F         symmetric (default: K adds no rotation) or upper (upper-triangular K)\n"
-    "  --field F        scale K so the calibrated field has magnitude F (default 1)\n"
-    "  --columns a,b,c  the three columns holding x,y,z: 1-based indices or header names,\n"
-    "                   e.g. --columns 4,5,6 or --columns mx,my,mz (default: the first three\n"
-    "                   numeric columns)\n"
-    "  --skip-bad       skip malformed lines (counted in samples.skipped_lines) instead of "
-    "failing\n"
-    "  --format X       json (default), c (C initialisers), ardupilot (COMPASS_* .param file)\n"
-    "                   or px4 (param set CAL_MAG0_* lines)\n"
-    "  --units U        unit of the input (also --input-units): counts, ut, gauss or mg.\n"
-    "                   Checks the fitted field against Earth's; the autopilot exports need\n"
-    "                   ut, gauss or mg\n"
-    "  --driver D       ardupilot/px4: the autopilot driver whose frame to write for,\n"
-    "                   hmc5883l (default) or qmc5883l\n"
-    "  --external       ardupilot/px4: the compass is external (default internal)\n"
-    "  --orient N       ardupilot/px4: ArduPilot Rotation value 0..37 (COMPASS_ORIENT /\n"
-    "                   CAL_MAG0_ROT; internal: the board's orientation), default 0\n"
-    "  --prior R.json   keep K from an earlier full calibration (its result JSON) and fit only\n"
-    "                   b and the field scale: a quick re-check from a small rotation; a prior\n"
-    "                   the samples no longer fit is reported (PRIOR_MISMATCH, poor)\n"
-    "  --seed N         seed for the fit's random parts (default 1; same seed, same result)\n"
-    "  --no-outlier-rejection\n"
-    "                   use every sample (default: samples far off the ellipsoid are excluded\n"
-    "                   and counted in samples.outliers)\n"
-    "  --accept FILE|k=v,...\n"
-    "                   acceptance limits (a file of key = value lines, or e.g.\n"
-    "                   coverage_min=0.9,radius_std_max=0.02,verdicts=good|marginal); the\n"
-    "                   result gains \"acceptance\" and the exit status says pass (0) or fail (3)\n"
-    "  -h, --help       this text\n";
+    "and gzip files (FILE ending in .gz).\n";
 
 // A usage or input problem: printed on stderr, exit status 2.
 struct UsageError {
@@ -90,13 +59,12 @@ struct FitCommandOptions {
   bool help = false;
 };
 
-double parse_positive_number(const std::string& option, const std::string& text) {
+double parse_positive_number(const std::string& text) {
   double value = 0;
   const char* last = text.data() + text.size();
   const auto [ptr, ec] = std::from_chars(text.data(), last, value);
-  if (text.empty() || ec != std::errc() || ptr != last || !std::isfinite(value) || value <= 0) {
-    throw UsageError{option + " '" + text + "' is not a positive number"};
-  }
+  if (text.empty() || ec != std::errc() || ptr != last || !std::isfinite(value) || value <= 0)
+    throw std::invalid_argument("is not a positive number");
   return value;
 }
 
@@ -104,113 +72,126 @@ std::uint64_t parse_seed(const std::string& text) {
   std::uint64_t value = 0;
   const char* last = text.data() + text.size();
   const auto [ptr, ec] = std::from_chars(text.data(), last, value);
-  if (text.empty() || ec != std::errc() || ptr != last) {
-    throw UsageError{"--seed '" + text + "' is not a non-negative integer"};
-  }
+  if (text.empty() || ec != std::errc() || ptr != last)
+    throw std::invalid_argument("is not a non-negative integer");
   return value;
+}
+
+void set_units(FitCommandOptions& options, const std::string& text) {
+  const auto units = report::parse_units(text);
+  if (!units) throw std::invalid_argument("is not one of counts, ut, gauss, mg");
+  options.fit.units = *units;
+}
+
+// --driver, --external and --orient: the daemon's query parameters of the same names, parsed by
+// the same function.
+void set_export(FitCommandOptions& options, const std::string& name, const std::string& text) {
+  try {
+    report::set_export_option(options.export_options, name, text);
+  } catch (const std::invalid_argument& error) {
+    throw cli::UsageError(std::string("--") + error.what());
+  }
+}
+
+// Every option of `magcal fit`: the parser and --help both come from this table.
+const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
+  using O = FitCommandOptions;
+  using V = const std::string&;
+  static const std::vector<cli::Option<O>> table = {
+      {{"model", "M", "auto: the richest model the data supports",
+        "auto, offset (hard iron only), diagonal (axis-aligned ellipsoid) or full (general "
+        "ellipsoid)"},
+       [](O& o, V v) {
+         const auto model = fit::parse_model(v);
+         if (!model) throw std::invalid_argument("is not one of auto, offset, diagonal, full");
+         o.fit.model = *model;
+       }},
+      {{"form", "F", "symmetric: K adds no rotation", "symmetric or upper (upper-triangular K)"},
+       [](O& o, V v) {
+         const auto form = fit::parse_form(v);
+         if (!form) throw std::invalid_argument("is not one of symmetric, upper");
+         o.fit.form = *form;
+       }},
+      {{"field", "F", "1", "scale K so the calibrated field has magnitude F (0.001 to 1000000)"},
+       [](O& o, V v) {
+         o.fit.field = parse_positive_number(v);
+         // As magcald's /fit: K scales with 1/field, and outside this a C float cannot hold it.
+         if (*o.fit.field < 1e-3 || *o.fit.field > 1e6)
+           throw std::invalid_argument("is not from 0.001 to 1000000");
+       }},
+      {{"columns", "a,b,c", "the first three numeric columns",
+        "the three columns holding x,y,z: 1-based indices or header names, e.g. 4,5,6 or "
+        "mx,my,mz"},
+       [](O& o, V v) {
+         try {
+           o.file.columns = report::parse_column_list(v);
+         } catch (const std::invalid_argument& error) {
+           throw cli::UsageError(error.what());
+         }
+       }},
+      {{"skip-bad", "", "",
+        "skip malformed lines (counted in samples.skipped_lines) instead of failing"},
+       [](O& o, V) { o.file.skip_bad = true; }},
+      {{"format", "X", "json",
+        "json, c (C initialisers), ardupilot (COMPASS_* .param file) or px4 (param set "
+        "CAL_MAG0_* lines)"},
+       [](O& o, V v) {
+         const auto format = report::parse_export_format(v);
+         if (!format) throw std::invalid_argument("is not one of json, c, ardupilot, px4");
+         o.format = *format;
+       }},
+      {{"units", "U", "",
+        "unit of the input: counts, ut, gauss or mg. Checks the fitted field against Earth's; "
+        "the autopilot exports need ut, gauss or mg"},
+       set_units},
+      {{"input-units", "U", "", "the same as --units"}, set_units},
+      {{"driver", "D", "hmc5883l",
+        "ardupilot/px4: the autopilot driver whose frame to write for, hmc5883l or qmc5883l"},
+       [](O& o, V v) { set_export(o, "driver", v); }},
+      {{"external", "", "internal", "ardupilot/px4: the compass is external"},
+       [](O& o, V) { set_export(o, "external", "true"); }},
+      {{"orient", "N", "0",
+        "ardupilot/px4: ArduPilot Rotation value 0..37 (COMPASS_ORIENT / CAL_MAG0_ROT; "
+        "internal: the board's orientation)"},
+       [](O& o, V v) { set_export(o, "orient", v); }},
+      {{"prior", "R.json", "",
+        "keep K from an earlier full calibration (its result JSON) and fit only b and the field "
+        "scale: a quick re-check from a small rotation; a prior the samples no longer fit is "
+        "reported (PRIOR_MISMATCH, poor)"},
+       [](O& o, V v) {
+         if (v.empty()) throw std::invalid_argument("is not a file name");
+         o.prior = v;
+       }},
+      {{"seed", "N", "1", "seed for the fit's random parts (same seed, same result)"},
+       [](O& o, V v) { o.fit.seed = parse_seed(v); }},
+      {{"no-outlier-rejection", "", "",
+        "use every sample (default: samples far off the ellipsoid are excluded and counted in "
+        "samples.outliers)"},
+       [](O& o, V) { o.fit.reject_outliers = false; }},
+      {{"accept", "FILE|k=v,...", "",
+        "acceptance limits (a file of key = value lines, or e.g. "
+        "coverage_min=0.9,radius_std_max=0.02,verdicts=good|marginal); the result gains "
+        "\"acceptance\" and the exit status says pass (0) or fail (3)"},
+       [](O& o, V v) {
+         try {
+           o.accept = read_accept_option(v);
+         } catch (const report::AcceptanceError& error) {
+           throw cli::UsageError(error.what());
+         }
+       }},
+      {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
+  };
+  return table;
 }
 
 FitCommandOptions parse_arguments(int argc, char** argv) {
   FitCommandOptions options;
-  bool have_input = false;
-  bool options_ended = false;
-  for (int i = 1; i < argc; ++i) {
-    std::string arg = argv[i];
-    if (options_ended || arg == "-" || arg.empty() || arg[0] != '-') {
-      if (have_input)
-        throw UsageError{"more than one input file ('" + options.input + "', '" + arg + "')"};
-      options.input = arg;
-      have_input = true;
-      continue;
-    }
-    if (arg == "--") {
-      options_ended = true;
-      continue;
-    }
-    // Options with a value accept both "--name value" and "--name=value".
-    std::optional<std::string> inline_value;
-    if (const auto eq = arg.find('='); eq != std::string::npos && arg.rfind("--", 0) == 0) {
-      inline_value = arg.substr(eq + 1);
-      arg = arg.substr(0, eq);
-    }
-    auto value = [&]() -> std::string {
-      if (inline_value) return *inline_value;
-      if (i + 1 >= argc) throw UsageError{arg + " needs a value"};
-      return argv[++i];
-    };
-    auto no_value = [&]() {
-      if (inline_value) throw UsageError{arg + " takes no value"};
-    };
-    if (arg == "-h" || arg == "--help") {
-      no_value();
-      options.help = true;
-    } else if (arg == "--model") {
-      const std::string text = value();
-      const auto model = fit::parse_model(text);
-      if (!model)
-        throw UsageError{"--model '" + text + "' is not one of auto, offset, diagonal, full"};
-      options.fit.model = *model;
-    } else if (arg == "--form") {
-      const std::string text = value();
-      const auto form = fit::parse_form(text);
-      if (!form) throw UsageError{"--form '" + text + "' is not one of symmetric, upper"};
-      options.fit.form = *form;
-    } else if (arg == "--field") {
-      options.fit.field = parse_positive_number("--field", value());
-      // As magcald's /fit: K scales with 1/field, and outside this a C float cannot hold it.
-      if (*options.fit.field < 1e-3 || *options.fit.field > 1e6)
-        throw UsageError{"--field must be from 0.001 to 1000000"};
-    } else if (arg == "--columns") {
-      try {
-        options.file.columns = report::parse_column_list(value());
-      } catch (const std::invalid_argument& error) {
-        throw UsageError{error.what()};
-      }
-    } else if (arg == "--skip-bad") {
-      no_value();
-      options.file.skip_bad = true;
-    } else if (arg == "--format") {
-      const std::string text = value();
-      const auto format = report::parse_export_format(text);
-      if (!format)
-        throw UsageError{"--format '" + text + "' is not one of json, c, ardupilot, px4"};
-      options.format = *format;
-    } else if (arg == "--driver" || arg == "--external" || arg == "--orient") {
-      // The daemon's query parameters of the same names, parsed by the same function.
-      std::string text = "true";
-      if (arg == "--external")
-        no_value();
-      else
-        text = value();
-      try {
-        report::set_export_option(options.export_options, arg.substr(2), text);
-      } catch (const std::invalid_argument& error) {
-        throw UsageError{std::string("--") + error.what()};
-      }
-    } else if (arg == "--units" || arg == "--input-units") {
-      const std::string text = value();
-      const auto units = report::parse_units(text);
-      if (!units) throw UsageError{"--units '" + text + "' is not one of counts, ut, gauss, mg"};
-      options.fit.units = *units;
-    } else if (arg == "--prior") {
-      options.prior = value();
-      if (options.prior.empty()) throw UsageError{"--prior needs a file name"};
-    } else if (arg == "--seed") {
-      options.fit.seed = parse_seed(value());
-    } else if (arg == "--accept") {
-      try {
-        options.accept = read_accept_option(value());
-      } catch (const report::AcceptanceError& error) {
-        throw UsageError{error.what()};
-      }
-    } else if (arg == "--no-outlier-rejection") {
-      no_value();
-      options.fit.reject_outliers = false;
-    } else {
-      throw UsageError{"unknown option '" + arg + "'"};
-    }
-  }
-  if (!options.help && !have_input) throw UsageError{"no input file (give a FILE, or - for stdin)"};
+  const std::vector<std::string> operands = cli::parse(fit_options(), argc, argv, options);
+  if (operands.size() > 1)
+    throw UsageError{"more than one input file ('" + operands[0] + "', '" + operands[1] + "')"};
+  if (!operands.empty()) options.input = operands[0];
+  if (!options.help && operands.empty())
+    throw UsageError{"no input file (give a FILE, or - for stdin)"};
   return options;
 }
 
@@ -244,9 +225,14 @@ int run(int argc, char** argv) {
   } catch (UsageError& error) {
     error.about_arguments = true;
     throw;
+  } catch (const cli::UsageError& error) {
+    throw UsageError{error.what(), true};
   }
   if (options.help) {
-    std::fputs(kFitUsage, stdout);
+    std::fputs((std::string(kFitUsageLine) + "\n\n" + kFitAbout + "\noptions:\n" +
+                cli::options_help(fit_options()))
+                   .c_str(),
+               stdout);
     return 0;
   }
   const std::string name = options.input == "-" ? "stdin" : options.input;
@@ -309,8 +295,10 @@ int run_fit_command(int argc, char** argv) {
   try {
     return run(argc, argv);
   } catch (const UsageError& error) {
-    std::fprintf(stderr, "magcal fit: %s\n", error.message.c_str());
-    if (error.about_arguments) std::fputs("`magcal fit --help` lists the options.\n", stderr);
+    if (error.about_arguments)
+      cli::print_usage_error(stderr, "magcal fit", kFitUsageLine, error.message);
+    else
+      std::fprintf(stderr, "magcal fit: %s\n", error.message.c_str());
     return 2;
   } catch (const std::exception& error) {
     // A bug (e.g. report::NonFiniteValueError): say so rather than print a doubtful result.

@@ -1,3 +1,7 @@
 add_executable(cli_option_table_test option_table_test.cpp)
 target_link_libraries(cli_option_table_test PRIVATE magcal_cli magcal_warnings GTest::gtest_main)
 gtest_discover_tests(cli_option_table_test)
+
+# Each program's --help lists the options its table holds, and it accepts each of them as listed.
+set(_help_check ${CMAKE_CURRENT_SOURCE_DIR}/help_lists_every_option.sh)
+add_test(NAME Cli.MagcalFitHelpListsEveryOption COMMAND sh ${_help_check} $<TARGET_FILE:magcal> fit)
