@@ -12,30 +12,75 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "commands.hpp"
+#include "magcal/cli/option_table.hpp"
 #include "magcal/protocol/decoder.hpp"
 
 namespace magcal::tools {
 namespace {
 
-void print_decode_usage(std::FILE* out) {
-  std::fputs(
-      "usage: magcal decode [--format binary|ascii|motioncal|auto] [--chip hmc5883l|qmc5883l]\n"
-      "                     [--units counts|ut|gauss|mg] [--input-units U] FILE|-\n"
+constexpr const char* kDecodeUsageLine = "usage: magcal decode [options] FILE|-";
+
+struct DecodeCommandOptions {
+  protocol::DecoderOptions decoder;
+  bool help = false;
+};
+
+protocol::Units parse_known_units(const std::string& text) {
+  const auto units = protocol::parse_units(text);
+  if (!units || *units == protocol::Units::unknown)
+    throw std::invalid_argument("is not one of counts, ut, gauss, mg");
+  return *units;
+}
+
+// Every option of `magcal decode`: the parser and --help both come from this table.
+const std::vector<cli::Option<DecodeCommandOptions>>& decode_options() {
+  using O = DecodeCommandOptions;
+  using V = const std::string&;
+  static const std::vector<cli::Option<O>> table = {
+      {{"format", "F", "auto: detected from the stream",
+        "what the bridge sends: binary, ascii, motioncal or auto"},
+       [](O& o, V v) {
+         const auto format = protocol::parse_format(v);
+         if (!format) throw std::invalid_argument("is not one of binary, ascii, motioncal, auto");
+         o.decoder.format = *format;
+       }},
+      {{"chip", "C", "hmc5883l",
+        "the magnetometer, hmc5883l or qmc5883l, for text formats' overflow markers (binary "
+        "frames name it)"},
+       [](O& o, V v) {
+         const auto chip = protocol::parse_chip(v);
+         if (!chip) throw std::invalid_argument("is not one of hmc5883l, qmc5883l");
+         o.decoder.chip = *chip;
+       }},
+      {{"units", "U", "counts; motioncal: its 0.1 uT integers",
+        "unit of the output: counts, ut, gauss or mg (binary: each frame by its own gain; "
+        "motioncal: from 0.1 uT; ascii: from --input-units when that is ut, gauss or mg, else "
+        "unchanged)"},
+       [](O& o, V v) { o.decoder.units = parse_known_units(v); }},
+      {{"input-units", "U", "counts", "what ascii lines carry: counts, ut, gauss or mg"},
+       [](O& o, V v) { o.decoder.text_units = parse_known_units(v); }},
+      {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
+  };
+  return table;
+}
+
+void print_decode_help() {
+  const std::string text =
+      std::string(kDecodeUsageLine) +
+      "\n\n"
       "Decodes a bridge capture (FILE, or - for stdin) and prints one sample per line, 'x y z'\n"
-      "in device axes; the decoder's counters go to stderr as JSON at the end.\n"
-      "  --format  what the bridge sends (default auto: detected from the stream)\n"
-      "  --chip    the magnetometer, for text formats' overflow markers (binary frames name it)\n"
-      "  --units   counts (default; motioncal: its 0.1 uT integers), ut, gauss or mg (binary:\n"
-      "            each frame by its own gain; motioncal: from 0.1 uT; ascii: from\n"
-      "            --input-units when that is ut, gauss or mg, else unchanged)\n"
-      "  --input-units  what ascii lines carry: counts (default), ut, gauss or mg\n"
-      "The unit of the output goes to stderr with the counters (\"units\").\n"
-      "Exit status: 0 samples decoded, 1 none decoded, 2 usage or input error.\n",
-      out);
+      "in device axes; the decoder's counters go to stderr as JSON at the end, with the unit of\n"
+      "the output (\"units\"). Exit status: 0 samples decoded, 1 none decoded, 2 usage or input\n"
+      "error.\n"
+      "\n"
+      "options:\n" +
+      cli::options_help(decode_options());
+  std::fputs(text.c_str(), stdout);
 }
 
 class OutputBuffer {
@@ -104,58 +149,28 @@ void print_counters(const protocol::Decoder& decoder, const protocol::DecoderOpt
 }
 
 int usage_error(const std::string& message) {
-  std::fprintf(stderr, "magcal decode: %s\n", message.c_str());
-  print_decode_usage(stderr);
+  cli::print_usage_error(stderr, "magcal decode", kDecodeUsageLine, message);
   return 2;
 }
 
 }  // namespace
 
 int run_decode_command(int argc, char** argv) {
-  protocol::DecoderOptions options;
-  std::string path;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    auto value = [&](const char* name) -> const char* {
-      if (i + 1 >= argc) return nullptr;
-      (void)name;
-      return argv[++i];
-    };
-    if (arg == "--help" || arg == "-h") {
-      print_decode_usage(stdout);
-      return 0;
-    }
-    if (arg == "--format") {
-      const char* v = value("format");
-      const auto format = v ? protocol::parse_format(v) : std::nullopt;
-      if (!format) return usage_error("--format needs binary, ascii, motioncal or auto");
-      options.format = *format;
-    } else if (arg == "--chip") {
-      const char* v = value("chip");
-      const auto chip = v ? protocol::parse_chip(v) : std::nullopt;
-      if (!chip) return usage_error("--chip needs hmc5883l or qmc5883l");
-      options.chip = *chip;
-    } else if (arg == "--units") {
-      const char* v = value("units");
-      const auto units = v ? protocol::parse_units(v) : std::nullopt;
-      if (!units || *units == protocol::Units::unknown)
-        return usage_error("--units needs counts, ut, gauss or mg");
-      options.units = *units;
-    } else if (arg == "--input-units") {
-      const char* v = value("input-units");
-      const auto units = v ? protocol::parse_units(v) : std::nullopt;
-      if (!units || *units == protocol::Units::unknown)
-        return usage_error("--input-units needs counts, ut, gauss or mg");
-      options.text_units = *units;
-    } else if (arg.size() > 1 && arg[0] == '-') {
-      return usage_error("unknown option '" + arg + "'");
-    } else if (path.empty()) {
-      path = arg;
-    } else {
-      return usage_error("more than one input given");
-    }
+  DecodeCommandOptions command;
+  std::vector<std::string> operands;
+  try {
+    operands = cli::parse(decode_options(), argc, argv, command);
+  } catch (const cli::UsageError& error) {
+    return usage_error(error.what());
   }
-  if (path.empty()) return usage_error("no input given (a FILE, or - for stdin)");
+  if (command.help) {
+    print_decode_help();
+    return 0;
+  }
+  if (operands.empty()) return usage_error("no input given (a FILE, or - for stdin)");
+  if (operands.size() > 1) return usage_error("more than one input given");
+  const std::string& path = operands[0];
+  const protocol::DecoderOptions& options = command.decoder;
 
   int fd = STDIN_FILENO;
   if (path != "-") {

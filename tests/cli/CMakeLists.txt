@@ -5,3 +5,5 @@ gtest_discover_tests(cli_option_table_test)
 # Each program's --help lists the options its table holds, and it accepts each of them as listed.
 set(_help_check ${CMAKE_CURRENT_SOURCE_DIR}/help_lists_every_option.sh)
 add_test(NAME Cli.MagcalFitHelpListsEveryOption COMMAND sh ${_help_check} $<TARGET_FILE:magcal> fit)
+add_test(NAME Cli.MagcalDecodeHelpListsEveryOption
+         COMMAND sh ${_help_check} $<TARGET_FILE:magcal> decode)
