@@ -13,9 +13,11 @@
 #include <optional>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include "accept_option.hpp"
 #include "commands.hpp"
+#include "magcal/cli/option_table.hpp"
 #include "magcal/fit/verify.hpp"
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
@@ -24,10 +26,11 @@
 namespace magcal::tools {
 namespace {
 
-constexpr const char* kVerifyUsage =
+constexpr const char* kVerifyUsageLine =
     "usage: magcal verify --calibration RESULT.json [options] FILE|-\n"
-    "       magcal verify --daemon URL --calibration ID|latest [--session ID] [options]\n"
-    "\n"
+    "       magcal verify --daemon URL --calibration ID|latest [--session ID] [options]";
+
+constexpr const char* kVerifyAbout =
     "Applies the calibration of RESULT.json (a `magcal fit` or magcald result) unchanged to the\n"
     "samples in FILE (a second rotation of the same unit) and prints the verification JSON:\n"
     "the sphere of the calibrated samples, their residuals against the target field and their\n"
@@ -35,18 +38,7 @@ constexpr const char* kVerifyUsage =
     "anything (the refusal JSON is printed), 2 a usage or input error, 3 fails --accept.\n"
     "With --daemon, magcald applies the calibration of session ID (or its newest fit) to the\n"
     "samples of --session ID (default: its current session) and judges them by its configured\n"
-    "limits, overridden by --accept; the same exit statuses (3 also for its own limits).\n"
-    "\n"
-    "options:\n"
-    "  --calibration F  the result JSON holding the calibration (required)\n"
-    "  --accept FILE|k=v,...\n"
-    "                   acceptance limits, as `magcal fit --accept`\n"
-    "  --columns a,b,c  the three columns holding x,y,z (as `magcal fit`)\n"
-    "  --skip-bad       skip malformed lines instead of failing\n"
-    "  --daemon URL     ask magcald (e.g. http://127.0.0.1:8750) instead of reading a FILE\n"
-    "  --session ID     with --daemon: the session whose samples are verified\n"
-    "  --token-file F   with --daemon: bearer token, first line of F\n"
-    "  -h, --help       this text\n";
+    "limits, overridden by --accept; the same exit statuses (3 also for its own limits).\n";
 
 struct UsageError {
   std::string message;
@@ -60,54 +52,59 @@ struct VerifyOptions {
   bool help = false;
 };
 
+[[noreturn]] void needs_daemon(const char* option) {
+  throw cli::UsageError(std::string("--") + option + " needs --daemon");
+}
+
+// Every option of `magcal verify`: the parser and --help both come from this table. --daemon
+// and what goes with it are served by magcal-client (magcal_main.cpp hands a command line with
+// --daemon over to it), listed here so that one --help names them all.
+const std::vector<cli::Option<VerifyOptions>>& verify_options() {
+  using O = VerifyOptions;
+  using V = const std::string&;
+  static const std::vector<cli::Option<O>> table = {
+      {{"calibration", "F", "", "the result JSON holding the calibration (required)"},
+       [](O& o, V v) {
+         if (v.empty()) throw std::invalid_argument("is not a file name");
+         o.calibration = v;
+       }},
+      {{"accept", "FILE|k=v,...", "", "acceptance limits, as `magcal fit --accept`"},
+       [](O& o, V v) {
+         try {
+           o.accept = read_accept_option(v);
+         } catch (const report::AcceptanceError& error) {
+           throw cli::UsageError(error.what());
+         }
+       }},
+      {{"columns", "a,b,c", "", "the three columns holding x,y,z (as `magcal fit`)"},
+       [](O& o, V v) {
+         try {
+           o.file.columns = report::parse_column_list(v);
+         } catch (const std::invalid_argument& error) {
+           throw cli::UsageError(error.what());
+         }
+       }},
+      {{"skip-bad", "", "", "skip malformed lines instead of failing"},
+       [](O& o, V) { o.file.skip_bad = true; }},
+      {{"daemon", "URL", "", "ask magcald (e.g. http://127.0.0.1:8750) instead of reading a FILE"},
+       [](O&, V) { throw cli::UsageError("--daemon is served by magcal-client"); }},
+      {{"session", "ID", "", "with --daemon: the session whose samples are verified"},
+       [](O&, V) { needs_daemon("session"); }},
+      {{"token-file", "F", "", "with --daemon: bearer token, first line of F"},
+       [](O&, V) { needs_daemon("token-file"); }},
+      {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
+  };
+  return table;
+}
+
 VerifyOptions parse_arguments(int argc, char** argv) {
   VerifyOptions options;
-  bool have_input = false;
-  for (int i = 1; i < argc; ++i) {
-    std::string arg = argv[i];
-    if (arg == "-" || arg.empty() || arg[0] != '-') {
-      if (have_input) throw UsageError{"more than one input file"};
-      options.input = arg;
-      have_input = true;
-      continue;
-    }
-    std::optional<std::string> inline_value;
-    if (const auto eq = arg.find('='); eq != std::string::npos && arg.rfind("--", 0) == 0) {
-      inline_value = arg.substr(eq + 1);
-      arg = arg.substr(0, eq);
-    }
-    auto value = [&]() -> std::string {
-      if (inline_value) return *inline_value;
-      if (i + 1 >= argc) throw UsageError{arg + " needs a value"};
-      return argv[++i];
-    };
-    if (arg == "-h" || arg == "--help") {
-      options.help = true;
-    } else if (arg == "--calibration") {
-      options.calibration = value();
-    } else if (arg == "--accept") {
-      try {
-        options.accept = read_accept_option(value());
-      } catch (const report::AcceptanceError& error) {
-        throw UsageError{error.what()};
-      }
-    } else if (arg == "--columns") {
-      try {
-        options.file.columns = report::parse_column_list(value());
-      } catch (const std::invalid_argument& error) {
-        throw UsageError{error.what()};
-      }
-    } else if (arg == "--skip-bad") {
-      options.file.skip_bad = true;
-    } else if (arg == "--session" || arg == "--token-file") {
-      throw UsageError{arg + " needs --daemon"};
-    } else {
-      throw UsageError{"unknown option '" + arg + "'"};
-    }
-  }
+  const std::vector<std::string> operands = cli::parse(verify_options(), argc, argv, options);
   if (options.help) return options;
-  if (options.calibration.empty()) throw UsageError{"--calibration RESULT.json is required"};
-  if (!have_input) throw UsageError{"no input file (give a FILE, or - for stdin)"};
+  if (operands.size() > 1) throw cli::UsageError("more than one input file");
+  if (options.calibration.empty()) throw cli::UsageError("--calibration RESULT.json is required");
+  if (operands.empty()) throw cli::UsageError("no input file (give a FILE, or - for stdin)");
+  options.input = operands[0];
   return options;
 }
 
@@ -124,7 +121,10 @@ nlohmann::json read_result(const std::string& path) {
 int run(int argc, char** argv) {
   const VerifyOptions options = parse_arguments(argc, argv);
   if (options.help) {
-    std::fputs(kVerifyUsage, stdout);
+    std::fputs((std::string(kVerifyUsageLine) + "\n\n" + kVerifyAbout + "\noptions:\n" +
+                cli::options_help(verify_options()))
+                   .c_str(),
+               stdout);
     return 0;
   }
   const nlohmann::json stored = read_result(options.calibration);
@@ -171,6 +171,9 @@ int run_verify_command(int argc, char** argv) {
     return run(argc, argv);
   } catch (const UsageError& error) {
     std::fprintf(stderr, "magcal verify: %s\n", error.message.c_str());
+    return 2;
+  } catch (const cli::UsageError& error) {
+    cli::print_usage_error(stderr, "magcal verify", kVerifyUsageLine, error.what());
     return 2;
   } catch (const std::exception& error) {
     std::fprintf(stderr, "magcal verify: internal error: %s\n", error.what());

@@ -7,3 +7,5 @@ set(_help_check ${CMAKE_CURRENT_SOURCE_DIR}/help_lists_every_option.sh)
 add_test(NAME Cli.MagcalFitHelpListsEveryOption COMMAND sh ${_help_check} $<TARGET_FILE:magcal> fit)
 add_test(NAME Cli.MagcalDecodeHelpListsEveryOption
          COMMAND sh ${_help_check} $<TARGET_FILE:magcal> decode)
+add_test(NAME Cli.MagcalVerifyHelpListsEveryOption
+         COMMAND sh ${_help_check} $<TARGET_FILE:magcal> verify)
