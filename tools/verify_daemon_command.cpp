@@ -6,10 +6,12 @@
 #include <cstdio>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "accept_option.hpp"
 #include "commands.hpp"
 #include "daemon_client.hpp"
+#include "magcal/cli/option_table.hpp"
 #include "magcal/report/acceptance.hpp"
 
 namespace magcal::tools {
@@ -28,62 +30,75 @@ struct DaemonVerifyOptions {
   bool help = false;
 };
 
+constexpr const char* kUsageLine =
+    "usage: magcal verify --daemon URL --calibration ID|latest [--session ID] [options]";
+
+// Every option of `magcal verify --daemon`: the parser and --help both come from this table.
+const std::vector<cli::Option<DaemonVerifyOptions>>& daemon_verify_options() {
+  using O = DaemonVerifyOptions;
+  using V = const std::string&;
+  static const std::vector<cli::Option<O>> table = {
+      {{"daemon", "URL", "", "magcald's address, e.g. http://127.0.0.1:8750 (required)"},
+       [](O& o, V v) {
+         if (v.empty()) throw std::invalid_argument("is not a URL");
+         o.daemon = v;
+       }},
+      {{"calibration", "ID|latest", "",
+        "the session whose fit is applied, or latest for the newest fit (required)"},
+       [](O& o, V v) {
+         if (v.empty()) throw std::invalid_argument("is not a session id");
+         o.calibration = v;
+       }},
+      {{"session", "ID", "the current session", "the session whose samples are verified"},
+       [](O& o, V v) { o.session = v; }},
+      {{"token-file", "F", "", "bearer token, first line of F"},
+       [](O& o, V v) {
+         try {
+           o.token = read_token_file(v);
+         } catch (const DaemonError& error) {
+           throw cli::UsageError(error.what());
+         }
+       }},
+      {{"accept", "FILE|k=v,...", "magcald's configured limits",
+        "acceptance limits overriding magcald's, as `magcal fit --accept`"},
+       [](O& o, V v) {
+         try {
+           o.accept = read_accept_option(v);
+         } catch (const report::AcceptanceError& error) {
+           throw cli::UsageError(error.what());
+         }
+       }},
+      {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
+  };
+  return table;
+}
+
 DaemonVerifyOptions parse_arguments(int argc, char** argv) {
   DaemonVerifyOptions options;
-  for (int i = 1; i < argc; ++i) {
-    std::string arg = argv[i];
-    std::optional<std::string> inline_value;
-    if (const auto eq = arg.find('='); eq != std::string::npos && arg.rfind("--", 0) == 0) {
-      inline_value = arg.substr(eq + 1);
-      arg = arg.substr(0, eq);
-    }
-    auto value = [&]() -> std::string {
-      if (inline_value) return *inline_value;
-      if (i + 1 >= argc) throw UsageError{arg + " needs a value"};
-      return argv[++i];
-    };
-    if (arg == "-h" || arg == "--help") {
-      options.help = true;
-    } else if (arg == "--daemon") {
-      options.daemon = value();
-    } else if (arg == "--calibration") {
-      options.calibration = value();
-    } else if (arg == "--session") {
-      options.session = value();
-    } else if (arg == "--token-file") {
-      try {
-        options.token = read_token_file(value());
-      } catch (const DaemonError& error) {
-        throw UsageError{error.what()};
-      }
-    } else if (arg == "--accept") {
-      try {
-        options.accept = read_accept_option(value());
-      } catch (const report::AcceptanceError& error) {
-        throw UsageError{error.what()};
-      }
-    } else if (arg.empty() || arg[0] != '-' || arg == "-") {
-      throw UsageError{"--daemon verifies a session of magcald, not a FILE ('" + arg + "')"};
-    } else {
-      throw UsageError{"unknown option '" + arg +
-                       "' with --daemon (see magcal verify --help without --daemon)"};
-    }
-  }
+  const std::vector<std::string> operands =
+      cli::parse(daemon_verify_options(), argc, argv, options);
   if (options.help) return options;
+  if (!operands.empty())
+    throw cli::UsageError("--daemon verifies a session of magcald, not a FILE ('" + operands[0] +
+                          "')");
+  if (options.daemon.empty()) throw cli::UsageError("--daemon URL is required");
   if (options.calibration.empty())
-    throw UsageError{"--calibration ID|latest is required (the session whose fit is applied)"};
+    throw cli::UsageError("--calibration ID|latest is required (the session whose fit is applied)");
   return options;
 }
 
 int run(int argc, char** argv) {
   const DaemonVerifyOptions options = parse_arguments(argc, argv);
   if (options.help) {
-    std::fputs(
-        "usage: magcal verify --daemon URL --calibration ID|latest [--session ID]\n"
-        "                     [--token-file F] [--accept FILE|k=v,...]\n"
-        "magcald applies the fit of session ID (or its newest) to the samples of --session\n"
-        "(default: its current session). `magcal verify --help` has the whole text.\n",
-        stdout);
+    const std::string text = std::string(kUsageLine) +
+                             "\n\n"
+                             "magcald applies the fit of session ID (or its newest) to the "
+                             "samples of --session\n"
+                             "and judges them by its limits, overridden by --accept's. Exit "
+                             "status as `magcal verify`.\n\n"
+                             "options:\n" +
+                             cli::options_help(daemon_verify_options());
+    std::fputs(text.c_str(), stdout);
     return 0;
   }
   nlohmann::json body = {{"calibration", options.calibration}};
@@ -115,6 +130,9 @@ int run_verify_daemon_command(int argc, char** argv) {
     return run(argc, argv);
   } catch (const UsageError& error) {
     std::fprintf(stderr, "magcal verify: %s\n", error.message.c_str());
+    return 2;
+  } catch (const cli::UsageError& error) {
+    cli::print_usage_error(stderr, "magcal verify", kUsageLine, error.what());
     return 2;
   } catch (const std::exception& error) {
     std::fprintf(stderr, "magcal verify: %s\n", error.what());
