@@ -14,44 +14,31 @@
 #include <cstdio>
 #include <fstream>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
 #include "daemon_client.hpp"
+#include "magcal/cli/option_table.hpp"
 
 namespace magcal::tools {
 namespace {
 
 using nlohmann::json;
 
-constexpr const char* kRunUsage =
-    "usage: magcal run --daemon URL [options]\n"
-    "\n"
+constexpr const char* kRunUsageLine = "usage: magcal run --daemon URL [options]";
+
+constexpr const char* kRunAbout =
     "Runs one unit on a rig: starts a session on magcald, shows progress, stops when coverage\n"
     "reaches --until-coverage (or at --timeout), fits, optionally verifies on a second\n"
     "rotation, writes an export and prints the result JSON (the verification JSON with\n"
     "--verify). Exit status: 0 pass, 3 fail (the result's acceptance), 1 could not fit or\n"
     "verify, 2 error; Ctrl-C stops the session and exits 2. With --until-pass the status is\n"
-    "the last attempt's.\n"
-    "\n"
-    "options:\n"
-    "  --daemon URL         e.g. http://127.0.0.1:8750 (required)\n"
-    "  --token-file F       bearer token, first line of F\n"
-    "  --label L            session label (e.g. the unit's serial number)\n"
-    "  --until-coverage F   stop when coverage reaches F in (0, 1] (default 0.95)\n"
-    "  --timeout S          stop a rotation after S seconds at the latest (default 120)\n"
-    "  --fit-body JSON      body of POST /fit, e.g. '{\"acceptance\": {\"coverage_min\": 0.9}}'\n"
-    "  --verify             after the fit, collect a second rotation and verify on it\n"
-    "  --until-pass         when the unit fails (exit 3) or cannot be fitted (exit 1), turn\n"
-    "                       it again: a new session, fit (and verification), until it passes\n"
-    "  --attempts N         at most N attempts with --until-pass (default 3, 1 to 100)\n"
-    "  --export c|ardupilot|px4 --output F\n"
-    "                       write the result's export to F\n"
-    "  --quiet              no progress\n"
-    "  -h, --help           this text\n";
+    "the last attempt's.\n";
 
 // Set by SIGINT/SIGTERM; the wait loop notices it within one poll.
 std::atomic<bool> g_interrupted{false};
@@ -80,7 +67,7 @@ struct RunOptions {
   bool help = false;
 };
 
-double parse_number(const std::string& option, const std::string& text, double low, double high) {
+double parse_number(const std::string& text, double low, double high) {
   std::size_t used = 0;
   double value = 0;
   try {
@@ -89,60 +76,74 @@ double parse_number(const std::string& option, const std::string& text, double l
     used = 0;
   }
   if (used != text.size() || text.empty() || !std::isfinite(value) || value < low || value > high)
-    throw Failure{2, option + " '" + text + "' must be a number in (" + std::to_string(low) + ", " +
-                         std::to_string(high) + "]"};
+    throw std::invalid_argument("must be a number in (" + std::to_string(low) + ", " +
+                                std::to_string(high) + "]");
   return value;
+}
+
+// Every option of `magcal run`: the parser and --help both come from this table.
+const std::vector<cli::Option<RunOptions>>& run_options() {
+  using O = RunOptions;
+  using V = const std::string&;
+  static const std::vector<cli::Option<O>> table = {
+      {{"daemon", "URL", "", "magcald's address, e.g. http://127.0.0.1:8750 (required)"},
+       [](O& o, V v) {
+         if (v.empty()) throw std::invalid_argument("is not a URL");
+         o.daemon = v;
+       }},
+      {{"token-file", "F", "", "bearer token, first line of F"},
+       [](O& o, V v) {
+         try {
+           o.token = read_token_file(v);
+         } catch (const DaemonError& error) {
+           throw cli::UsageError(error.what());
+         }
+       }},
+      {{"label", "L", "", "session label (e.g. the unit's serial number)"},
+       [](O& o, V v) { o.label = v; }},
+      {{"until-coverage", "F", "0.95", "stop when coverage reaches F in (0, 1]"},
+       [](O& o, V v) { o.until_coverage = parse_number(v, 0, 1); }},
+      {{"timeout", "S", "120", "stop a rotation after S seconds at the latest"},
+       [](O& o, V v) { o.timeout_s = parse_number(v, 0, 7 * 86400); }},
+      {{"fit-body", "JSON", "",
+        "body of POST /fit, e.g. '{\"acceptance\": {\"coverage_min\": 0.9}}'"},
+       [](O& o, V v) {
+         o.fit_body = json::parse(v, nullptr, false);
+         if (!o.fit_body.is_object()) throw std::invalid_argument("is not a JSON object");
+       }},
+      {{"verify", "", "", "after the fit, collect a second rotation and verify on it"},
+       [](O& o, V) { o.verify = true; }},
+      {{"until-pass", "", "",
+        "when the unit fails (exit 3) or cannot be fitted (exit 1), turn it again: a new "
+        "session, fit (and verification), until it passes"},
+       [](O& o, V) { o.until_pass = true; }},
+      {{"attempts", "N", "3", "at most N attempts with --until-pass, 1 to 100"},
+       [](O& o, V v) {
+         const double n = parse_number(v, 0, 100);
+         if (n != std::floor(n) || n < 1) throw std::invalid_argument("is not an integer 1 to 100");
+         o.attempts = static_cast<int>(n);
+       }},
+      {{"export", "c|ardupilot|px4", "", "write the result's export to --output"},
+       [](O& o, V v) {
+         if (v != "c" && v != "ardupilot" && v != "px4")
+           throw std::invalid_argument("is not one of c, ardupilot, px4");
+         o.export_format = v;
+       }},
+      {{"output", "F", "", "the file --export writes"}, [](O& o, V v) { o.output = v; }},
+      {{"quiet", "", "", "no progress"}, [](O& o, V) { o.quiet = true; }},
+      {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
+  };
+  return table;
 }
 
 RunOptions parse_arguments(int argc, char** argv) {
   RunOptions o;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) throw Failure{2, arg + " needs a value"};
-      return argv[++i];
-    };
-    if (arg == "-h" || arg == "--help") {
-      o.help = true;
-    } else if (arg == "--daemon") {
-      o.daemon = value();
-    } else if (arg == "--token-file") {
-      o.token = read_token_file(value());
-    } else if (arg == "--label") {
-      o.label = value();
-    } else if (arg == "--until-coverage") {
-      o.until_coverage = parse_number(arg, value(), 0, 1);
-    } else if (arg == "--timeout") {
-      o.timeout_s = parse_number(arg, value(), 0, 7 * 86400);
-    } else if (arg == "--fit-body") {
-      o.fit_body = json::parse(value(), nullptr, false);
-      if (!o.fit_body.is_object()) throw Failure{2, "--fit-body must be a JSON object"};
-    } else if (arg == "--verify") {
-      o.verify = true;
-    } else if (arg == "--until-pass") {
-      o.until_pass = true;
-    } else if (arg == "--attempts") {
-      const std::string text = value();
-      const double n = parse_number(arg, text, 0, 100);
-      if (n != std::floor(n)) throw Failure{2, "--attempts '" + text + "' must be an integer"};
-      o.attempts = static_cast<int>(n);
-    } else if (arg == "--export") {
-      o.export_format = value();
-      if (*o.export_format != "c" && *o.export_format != "ardupilot" && *o.export_format != "px4")
-        throw Failure{2, "--export must be c, ardupilot or px4"};
-    } else if (arg == "--output") {
-      o.output = value();
-    } else if (arg == "--quiet") {
-      o.quiet = true;
-    } else {
-      throw Failure{2, "unknown option '" + arg + "'"};
-    }
-  }
+  const std::vector<std::string> operands = cli::parse(run_options(), argc, argv, o);
   if (o.help) return o;
-  if (o.daemon.empty()) throw Failure{2, "--daemon URL is required"};
-  if (o.attempts < 1) throw Failure{2, "--attempts must be at least 1"};
+  if (!operands.empty()) throw cli::UsageError("unexpected argument '" + operands[0] + "'");
+  if (o.daemon.empty()) throw cli::UsageError("--daemon URL is required");
   if (o.export_format.has_value() != o.output.has_value())
-    throw Failure{2, "--export and --output go together"};
+    throw cli::UsageError("--export and --output go together");
   return o;
 }
 
@@ -242,7 +243,10 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
 int run(int argc, char** argv) {
   const RunOptions options = parse_arguments(argc, argv);
   if (options.help) {
-    std::fputs(kRunUsage, stdout);
+    std::fputs((std::string(kRunUsageLine) + "\n\n" + kRunAbout + "\noptions:\n" +
+                cli::options_help(run_options()))
+                   .c_str(),
+               stdout);
     return 0;
   }
   struct sigaction action = {};
@@ -280,6 +284,9 @@ int run_run_command(int argc, char** argv) {
   } catch (const Failure& failure) {
     std::fprintf(stderr, "magcal run: %s\n", failure.message.c_str());
     return failure.exit_code;
+  } catch (const cli::UsageError& error) {
+    cli::print_usage_error(stderr, "magcal run", kRunUsageLine, error.what());
+    return 2;
   } catch (const std::exception& error) {
     std::fprintf(stderr, "magcal run: %s\n", error.what());
     return 2;
