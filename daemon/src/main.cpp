@@ -344,7 +344,8 @@ int main(int argc, char** argv) {
   try {
     options = parse_options(args);
   } catch (const OptionsError& error) {
-    std::fprintf(stderr, "<3>magcald: %s\n", error.what());
+    std::fprintf(stderr, "<3>magcald: %s\n<3>%s\n<3>`magcald --help` lists the options.\n",
+                 error.what(), usage_line());
     return kExitUsage;
   }
   if (options.show_help) {

@@ -1,20 +1,18 @@
 #include "options.hpp"
 
+#include "magcal/cli/option_table.hpp"
 #include "result_hook.hpp"
 
 #include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <fstream>
-#include <functional>
 #include <map>
+#include <vector>
 
 namespace magcal::daemon {
 
 namespace {
-
-// A setter parses one value into Options; it throws std::invalid_argument saying what it expected.
-using Setter = std::function<void(Options&, const std::string&)>;
 
 long parse_integer(const std::string& text, long low, long high, const char* expected) {
   long value = 0;
@@ -37,15 +35,21 @@ std::chrono::milliseconds parse_seconds(const std::string& text) {
 constexpr int kBaudRates[] = {1200,   2400,   4800,   9600,   19200,  38400,  57600,
                               115200, 230400, 460800, 500000, 576000, 921600, 1000000};
 
-const std::map<std::string, Setter>& setters() {
-  static const std::map<std::string, Setter> table = {
-      {"device",
+// Every option of magcald, on the command line (--name) and in the config file (name = value):
+// the parser, the config file and --help all come from this table. The rows without a value
+// and "config" are the command line's only.
+const std::vector<cli::Option<Options>>& option_table() {
+  static const std::vector<cli::Option<Options>> table = {
+      {{"device", "PATH|sim[:k=v,...]", "sim",
+        "tty of the bridge (/dev/ttyUSB0, /dev/serial/by-id/..., /dev/magcal-bridge), or the "
+        "built-in simulated bridge (keys as magcal-sim: rate, noise, seed, format, chip, cap, "
+        "corrupt, garbage, drop, overflow)"},
        [](Options& o, const std::string& v) {
          if (v.empty())
            throw std::invalid_argument("expected a tty path, sim or sim:key=value,...");
          o.device = v;
        }},
-      {"baud",
+      {{"baud", "N", "115200", "serial speed, bits/s"},
        [](Options& o, const std::string& v) {
          const long baud = parse_integer(v, 1, 10'000'000, "expected a standard baud rate");
          if (std::find(std::begin(kBaudRates), std::end(kBaudRates), baud) == std::end(kBaudRates))
@@ -53,7 +57,7 @@ const std::map<std::string, Setter>& setters() {
                "expected a standard baud rate (1200 ... 115200, 230400, 460800, 921600, 1000000)");
          o.baud = static_cast<int>(baud);
        }},
-      {"format",
+      {{"format", "F", "auto", "what the bridge sends: auto, binary, ascii or motioncal"},
        [](Options& o, const std::string& v) {
          if (v == "auto" || v == "automatic") {
            o.format = protocol::Format::automatic;
@@ -63,27 +67,30 @@ const std::map<std::string, Setter>& setters() {
          if (!format) throw std::invalid_argument("expected auto, binary, ascii or motioncal");
          o.format = *format;
        }},
-      {"chip",
+      {{"chip", "C", "hmc5883l", "the magnetometer: hmc5883l or qmc5883l"},
        [](Options& o, const std::string& v) {
          const auto chip = protocol::parse_chip(v);
          if (!chip) throw std::invalid_argument("expected hmc5883l or qmc5883l");
          o.chip = *chip;
        }},
-      {"units",
+      {{"units", "U", "ut",
+        "unit samples are stored and fitted in: ut, gauss, mg, or counts (binary frames are "
+        "converted by their own gain)"},
        [](Options& o, const std::string& v) {
          const auto units = protocol::parse_units(v);
          if (!units || *units == protocol::Units::unknown)
            throw std::invalid_argument("expected ut, gauss, mg or counts");
          o.units = *units;
        }},
-      {"input-units",
+      {{"input-units", "U", "counts", "what ascii lines carry: counts, ut, gauss or mg"},
        [](Options& o, const std::string& v) {
          const auto units = protocol::parse_units(v);
          if (!units || *units == protocol::Units::unknown)
            throw std::invalid_argument("expected counts, ut, gauss or mg");
          o.input_units = *units;
        }},
-      {"listen",
+      {{"listen", "HOST:PORT", "127.0.0.1:8750",
+        "HTTP address (beyond loopback needs --token-file)"},
        [](Options& o, const std::string& v) {
          const auto colon = v.rfind(':');
          if (colon == std::string::npos || colon == 0)
@@ -95,17 +102,17 @@ const std::map<std::string, Setter>& setters() {
              parse_integer(v.substr(colon + 1), 0, 65535, "expected HOST:PORT, port 0..65535"));
          o.listen_host = host;
        }},
-      {"state-dir",
+      {{"state-dir", "DIR", "/var/lib/magcal", "sessions, samples and results"},
        [](Options& o, const std::string& v) {
          if (v.empty()) throw std::invalid_argument("expected a directory path");
          o.state_dir = v;
        }},
-      {"token-file",
+      {{"token-file", "FILE", "", "bearer token for the HTTP API (first line of FILE)"},
        [](Options& o, const std::string& v) {
          if (v.empty()) throw std::invalid_argument("expected a file path");
          o.token_file = v;
        }},
-      {"log-level",
+      {{"log-level", "L", "info", "error, warning, notice, info or debug"},
        [](Options& o, const std::string& v) {
          static const std::map<std::string, LogLevel> levels = {{"error", LogLevel::error},
                                                                 {"warning", LogLevel::warning},
@@ -117,14 +124,34 @@ const std::map<std::string, Setter>& setters() {
            throw std::invalid_argument("expected error, warning, notice, info or debug");
          o.log_level = it->second;
        }},
-      {"reconnect-max",
+      {{"reconnect-max", "SECONDS", "2", "cap of the reopen backoff after an unplug"},
        [](Options& o, const std::string& v) { o.reconnect_max = parse_seconds(v); }},
-      {"stale-after", [](Options& o, const std::string& v) { o.stale_after = parse_seconds(v); }},
-      {"on-result", [](Options& o, const std::string& v) { o.on_result = parse_hook_command(v); }},
-      {"on-result-timeout",
+      {{"stale-after", "SECONDS", "2", "no frame for this long marks the device stale"},
+       [](Options& o, const std::string& v) { o.stale_after = parse_seconds(v); }},
+      {{"on-result", "\"PROGRAM ARGS\"", "",
+        "run PROGRAM ARGS RESULT_FILE after every fit (no shell; absolute path)"},
+       [](Options& o, const std::string& v) { o.on_result = parse_hook_command(v); }},
+      {{"on-result-timeout", "SECONDS", "10", "kill the hook after this long"},
        [](Options& o, const std::string& v) { o.on_result_timeout = parse_seconds(v); }},
+      {{"config", "FILE", "",
+        "key = value lines with the names above (flags override the file); an [acceptance] "
+        "section holds the pass/fail limits of /fit and /verify"},
+       [](Options& o, const std::string& v) {
+         if (v.empty()) throw std::invalid_argument("is not a file path");
+         o.config_file = v;
+       }},
+      {{"help", "", "", "this text"}, [](Options& o, const std::string&) { o.show_help = true; }},
+      {{"version", "", "", "the version"},
+       [](Options& o, const std::string&) { o.show_version = true; }},
   };
   return table;
+}
+
+// The row of a config file key or a flag, or nullptr.
+const cli::Option<Options>* find_option(const std::string& key) {
+  for (const auto& option : option_table())
+    if (option.name == key) return &option;
+  return nullptr;
 }
 
 std::string trim(const std::string& text) {
@@ -136,10 +163,11 @@ std::string trim(const std::string& text) {
 
 void apply(Options& options, const std::string& key, const std::string& value,
            const std::string& where) {
-  const auto it = setters().find(key);
-  if (it == setters().end()) throw OptionsError(where + "unknown key '" + key + "'");
+  const auto* option = find_option(key);
+  if (option == nullptr || option->value_name.empty())
+    throw OptionsError(where + "unknown key '" + key + "'");
   try {
-    it->second(options, value);
+    option->set(options, value);
   } catch (const std::invalid_argument& error) {
     throw OptionsError(where + "bad value '" + value + "' for '" + key + "': " + error.what());
   }
@@ -182,74 +210,49 @@ void apply_config_file(const std::string& path, Options& options) {
 }
 
 Options parse_options(const std::vector<std::string>& args) {
-  // Two passes: find --config first, so the file is applied before every flag.
-  std::vector<std::pair<std::string, std::string>> flags;
+  // Every flag is checked first and the --config file applied before any of them, so flags
+  // override the file wherever they stand.
+  cli::Tokens tokens;
+  try {
+    tokens = cli::tokenize(args, cli::rows_of(option_table()));
+  } catch (const cli::UsageError& error) {
+    throw OptionsError(error.what());
+  }
+  if (!tokens.operands.empty())
+    throw OptionsError("unexpected argument '" + tokens.operands.front() + "'");
   Options options;
-  for (std::size_t i = 0; i < args.size(); ++i) {
-    const std::string& arg = args[i];
-    if (arg == "--help" || arg == "-h") {
-      options.show_help = true;
-      continue;
-    }
-    if (arg == "--version") {
-      options.show_version = true;
-      continue;
-    }
-    if (arg.rfind("--", 0) != 0) throw OptionsError("unexpected argument '" + arg + "'");
-    std::string key = arg.substr(2), value;
-    const auto equals = key.find('=');
-    if (equals != std::string::npos) {
-      value = key.substr(equals + 1);
-      key = key.substr(0, equals);
-    } else {
-      if (key != "config" && setters().count(key) == 0)
-        throw OptionsError("unknown option '--" + key + "' (see --help)");
-      if (i + 1 >= args.size()) throw OptionsError("option '--" + key + "' needs a value");
-      value = args[++i];
-    }
-    if (key == "config") {
-      if (value.empty()) throw OptionsError("option '--config' needs a file path");
-      options.config_file = value;
-    } else {
-      flags.emplace_back(key, value);
-    }
+  std::vector<const cli::Given*> flags;
+  for (const cli::Given& given : tokens.given) {
+    const auto& option = option_table()[given.row];
+    if (option.value_name.empty() || option.name == "config") try {
+        cli::apply(option, given.value, options);
+      } catch (const cli::UsageError& error) {
+        throw OptionsError(error.what());
+      }
+    else
+      flags.push_back(&given);
   }
   if (options.show_help || options.show_version) return options;
   if (options.config_file) apply_config_file(*options.config_file, options);
-  for (const auto& [key, value] : flags) {
-    if (setters().count(key) == 0)
-      throw OptionsError("unknown option '--" + key + "' (see --help)");
-    apply(options, key, value, "option --" + key + ": ");
+  for (const cli::Given* given : flags) {
+    const std::string key(option_table()[given->row].name);
+    apply(options, key, given->value, "option --" + key + ": ");
   }
   return options;
 }
 
-std::string usage_text() {
-  return R"(Usage: magcald [OPTIONS]
-Reads a 3-axis magnetometer through a USB-serial bridge, keeps calibration sessions and serves
-them over HTTP (see README.md, "Running magcald").
+const char* usage_line() {
+  return "usage: magcald [options]";
+}
 
-  --device PATH|sim[:k=v,...]  tty of the bridge (/dev/ttyUSB0, /dev/serial/by-id/..., /dev/magcal-bridge),
-                               or the built-in simulated bridge (default: sim; keys as magcal-sim:
-                               rate, noise, seed, format, chip, cap, corrupt, garbage, drop, overflow)
-  --baud N                     serial speed (default 115200)
-  --format F                   auto, binary, ascii, motioncal (default auto)
-  --chip C                     hmc5883l or qmc5883l (default hmc5883l)
-  --units U                    unit samples are stored and fitted in: ut (default), gauss, mg,
-                               or counts (binary frames are converted by their own gain)
-  --input-units U              what ascii lines carry: counts (default), ut, gauss or mg
-  --listen HOST:PORT           HTTP address (default 127.0.0.1:8750; beyond loopback needs --token-file)
-  --token-file FILE            bearer token for the HTTP API (first line of FILE)
-  --state-dir DIR              sessions, samples and results (default /var/lib/magcal)
-  --reconnect-max SECONDS      cap of the reopen backoff after an unplug (default 2)
-  --stale-after SECONDS        no frame for this long marks the device stale (default 2)
-  --log-level L                error, warning, notice, info, debug (default info)
-  --on-result "PROGRAM ARGS"   run PROGRAM ARGS RESULT_FILE after every fit (no shell; absolute path)
-  --on-result-timeout SECONDS  kill the hook after this long (default 10)
-  --config FILE                key = value lines with the names above (flags override the file);
-                               an [acceptance] section holds the pass/fail limits of /fit and /verify
-  --help, --version
-)";
+std::string usage_text() {
+  return std::string(usage_line()) +
+         "\n\n"
+         "Reads a 3-axis magnetometer through a USB-serial bridge, keeps calibration sessions and\n"
+         "serves them over HTTP (see README.md, \"Running magcald\").\n"
+         "\n"
+         "options:\n" +
+         cli::options_help(option_table());
 }
 
 const char* to_string(LogLevel level) {

@@ -56,6 +56,8 @@ Options parse_options(const std::vector<std::string>& args);
 // Throws OptionsError naming "file:line" for an unknown key or a bad value.
 void apply_config_file(const std::string& path, Options& options);
 
+// "usage: magcald [options]", and the whole --help text, both from the option table.
+const char* usage_line();
 std::string usage_text();
 
 const char* to_string(LogLevel level);
