@@ -13,7 +13,8 @@ file(RELATIVE_PATH MAGCAL_CLIENT_FROM_BINDIR "${CMAKE_INSTALL_FULL_BINDIR}" "${M
 
 add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp verify_command.cpp
   accept_option.cpp client_exec.cpp)
-target_link_libraries(magcal PRIVATE magcal_report magcal_fit magcal_protocol magcal_cli magcal_warnings)
+target_link_libraries(magcal PRIVATE magcal_report magcal_fit magcal_protocol magcal_warnings)
+target_link_libraries(magcal PRIVATE magcal_cli)
 target_link_libraries(magcal PRIVATE magcal_version)
 target_compile_definitions(magcal PRIVATE MAGCAL_CLIENT_FROM_BINDIR="${MAGCAL_CLIENT_FROM_BINDIR}")
 
@@ -21,7 +22,8 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(MAGCAL_TOOLS_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 add_executable(magcal-client client_main.cpp run_command.cpp verify_daemon_command.cpp
   daemon_client.cpp accept_option.cpp)
-target_link_libraries(magcal-client PRIVATE magcal_report magcal_cli magcal_warnings
+target_link_libraries(magcal-client PRIVATE magcal_cli)
+target_link_libraries(magcal-client PRIVATE magcal_report magcal_warnings
   PkgConfig::MAGCAL_TOOLS_HTTPLIB Threads::Threads)
 # magcal runs it: building magcal builds it too.
 add_dependencies(magcal magcal-client)
@@ -29,6 +31,7 @@ add_dependencies(magcal magcal-client)
 add_executable(magcal-sim magcal_sim.cpp)
 target_link_libraries(magcal-sim PRIVATE magcal_sim magcal_protocol magcal_warnings)
 target_link_libraries(magcal-sim PRIVATE magcal_version)
+target_link_libraries(magcal-sim PRIVATE magcal_cli)
 
 install(TARGETS magcal magcal-sim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(TARGETS magcal-client RUNTIME DESTINATION "${CMAKE_INSTALL_LIBEXECDIR}/magcal")

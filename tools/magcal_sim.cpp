@@ -11,7 +11,6 @@
 //  - EPIPE (stdout's reader is gone): exit 0 quietly, like a producer in a pipeline.
 //  - SIGINT/SIGTERM: stop after the current write, flush --samples-out, exit 0.
 #include <fcntl.h>
-#include <getopt.h>
 #include <poll.h>
 #include <pty.h>
 #include <sys/ioctl.h>
@@ -30,6 +29,7 @@
 #include <string>
 #include <vector>
 
+#include "magcal/cli/option_table.hpp"
 #include "magcal/protocol/command.hpp"
 #include "magcal/protocol/decoder.hpp"
 #include "magcal/sim/simulator.hpp"
@@ -41,66 +41,131 @@ extern "C" void on_signal(int) {
   g_stop = 1;
 }
 
-void print_usage(std::FILE* out) {
-  std::fputs(
-      "usage: magcal-sim [options]\n"
-      "Plays a USB-serial bridge with a magnetometer inside a device turned by hand.\n"
-      "\n"
-      "  --format binary|ascii|motioncal   what the bridge sends (default binary)\n"
-      "  --chip hmc5883l|qmc5883l          the magnetometer (default hmc5883l)\n"
-      "  --gain CODE                       gain setting sent in binary frames (default 1)\n"
-      "  --rate HZ                         frames per second, 0 = as fast as possible (default "
-      "75)\n"
-      "  --count N                         frames to emit (default: until interrupted)\n"
-      "  --seed N                          random seed (default 1)\n"
-      "  --noise SIGMA                     Gaussian sensor noise, counts (default 3.6)\n"
-      "  --truth FILE.json                 {\"K\": [[..],[..],[..]], \"b\": [..]} (default: thesis "
-      "K_m, b_m)\n"
-      "  --cap DEG                         directions within DEG of --cap-axis (default 180 = "
-      "all)\n"
-      "  --cap-axis X,Y,Z                  axis of the cap (default 0,0,1)\n"
-      "  --turn DEG                        RMS turning speed, degrees per frame (default 3)\n"
-      "  --stuck x|y|z                     a failing sensor: that axis reads 17 counts\n"
-      "  --faults corrupt=P,garbage=P,drop=P,overflow=P   fault probabilities per frame\n"
-      "  --output PATH                     write to a file or tty (a tty is set raw)\n"
-      "  --pty                             create a pseudo-tty, print its path as the first line\n"
-      "                                    on stdout, then write the frames to it\n"
-      "  --linger SECONDS                  --pty: after the last frame, wait up to this long for\n"
-      "                                    the reader to take every byte (default 10)\n"
-      "  --samples-out FILE                for each frame, 'x y z 1' (intact) or 'x y z 0'\n"
-      "  --help, --version\n"
-      "\n"
-      "A reader that stops reading makes magcal-sim wait (backpressure, no busy loop); a tty that\n"
-      "hangs up (EIO) is retried every 200 ms; a closed stdout pipe ends it quietly.\n"
-      "SIGINT/SIGTERM end it cleanly (exit 0); --samples-out then lists the frames written.\n",
-      out);
-}
+constexpr const char* kUsageLine = "usage: magcal-sim [options]";
 
 [[noreturn]] void usage_error(const std::string& message) {
-  std::fprintf(stderr, "magcal-sim: %s\n", message.c_str());
-  std::fputs("Try 'magcal-sim --help'.\n", stderr);
+  magcal::cli::print_usage_error(stderr, "magcal-sim", kUsageLine, message);
   std::exit(2);
 }
 
-double parse_number(const char* option, const char* text) {
+double parse_number(const std::string& text) {
   char* end = nullptr;
   errno = 0;
-  const double value = std::strtod(text, &end);
-  if (end == text || *end != '\0' || errno != 0) {
-    usage_error(std::string("bad value '") + text + "' for --" + option);
-  }
+  const double value = std::strtod(text.c_str(), &end);
+  if (end == text.c_str() || *end != '\0' || errno != 0)
+    throw std::invalid_argument("is not a number");
   return value;
 }
 
-std::uint64_t parse_count(const char* option, const char* text) {
+std::uint64_t parse_count(const std::string& text) {
   char* end = nullptr;
   errno = 0;
-  if (*text == '-') usage_error(std::string("bad value '") + text + "' for --" + option);
-  const unsigned long long value = std::strtoull(text, &end, 10);
-  if (end == text || *end != '\0' || errno != 0) {
-    usage_error(std::string("bad value '") + text + "' for --" + option);
-  }
+  if (text.empty() || text[0] == '-') throw std::invalid_argument("is not a count");
+  const unsigned long long value = std::strtoull(text.c_str(), &end, 10);
+  if (end == text.c_str() || *end != '\0' || errno != 0)
+    throw std::invalid_argument("is not a count");
   return value;
+}
+
+// What the command line sets: the simulator's options and where its frames go.
+struct SimCommand {
+  magcal::sim::SimOptions sim;
+  std::string output_path, samples_path, truth_path;
+  bool use_pty = false;
+  double linger_s = 10;
+  bool help = false;
+  bool version = false;
+};
+
+// Every option of magcal-sim: the parser and --help both come from this table.
+const std::vector<magcal::cli::Option<SimCommand>>& sim_options() {
+  namespace protocol = magcal::protocol;
+  using O = SimCommand;
+  using V = const std::string&;
+  static const std::vector<magcal::cli::Option<O>> table = {
+      {{"format", "F", "binary", "what the bridge sends: binary, ascii or motioncal"},
+       [](O& o, V v) {
+         const auto format = protocol::parse_format(v);
+         if (!format || *format == protocol::Format::automatic)
+           throw std::invalid_argument("is not one of binary, ascii, motioncal");
+         o.sim.format = *format;
+       }},
+      {{"chip", "C", "hmc5883l", "the magnetometer: hmc5883l or qmc5883l"},
+       [](O& o, V v) {
+         const auto chip = protocol::parse_chip(v);
+         if (!chip) throw std::invalid_argument("is not one of hmc5883l, qmc5883l");
+         o.sim.chip = *chip;
+       }},
+      {{"gain", "CODE", "1", "gain setting sent in binary frames, 0..255"},
+       [](O& o, V v) {
+         const std::uint64_t code = parse_count(v);
+         if (code > 255) throw std::invalid_argument("is not a gain code 0..255");
+         o.sim.gain_code = static_cast<std::uint8_t>(code);
+       }},
+      {{"rate", "HZ", "75", "frames per second, 0 = as fast as possible"},
+       [](O& o, V v) { o.sim.rate_hz = parse_number(v); }},
+      {{"count", "N", "until interrupted", "frames to emit"},
+       [](O& o, V v) { o.sim.count = parse_count(v); }},
+      {{"seed", "N", "1", "random seed"}, [](O& o, V v) { o.sim.seed = parse_count(v); }},
+      {{"noise", "SIGMA", "3.6", "Gaussian sensor noise, counts"},
+       [](O& o, V v) { o.sim.noise_counts = parse_number(v); }},
+      {{"truth", "FILE.json", "thesis K_m, b_m",
+        "{\"K\": [[..],[..],[..]], \"b\": [..]}: the distortion the sensor sees"},
+       [](O& o, V v) { o.truth_path = v; }},
+      {{"cap", "DEG", "180 = all", "directions within DEG of --cap-axis"},
+       [](O& o, V v) { o.sim.cap_deg = parse_number(v); }},
+      {{"cap-axis", "X,Y,Z", "0,0,1", "axis of the cap"},
+       [](O& o, V v) {
+         double axis[3];
+         if (std::sscanf(v.c_str(), "%lf,%lf,%lf", &axis[0], &axis[1], &axis[2]) != 3)
+           throw std::invalid_argument("is not X,Y,Z");
+         for (int k = 0; k < 3; ++k) o.sim.cap_axis[k] = axis[k];
+       }},
+      {{"turn", "DEG", "3", "RMS turning speed, degrees per frame"},
+       [](O& o, V v) { o.sim.turn_deg_per_frame = parse_number(v); }},
+      {{"stuck", "x|y|z", "", "a failing sensor: that axis reads 17 counts"},
+       [](O& o, V v) {
+         if (v != "x" && v != "y" && v != "z") throw std::invalid_argument("is not x, y or z");
+         o.sim.stuck_axis = v[0] - 'x';
+       }},
+      {{"faults", "corrupt=P,garbage=P,drop=P,overflow=P", "", "fault probabilities per frame"},
+       [](O& o, V v) {
+         try {
+           o.sim.faults = magcal::sim::parse_faults(v);
+         } catch (const std::invalid_argument& e) {
+           throw magcal::cli::UsageError(e.what());
+         }
+       }},
+      {{"output", "PATH", "stdout", "write to a file or tty (a tty is set raw)"},
+       [](O& o, V v) { o.output_path = v; }},
+      {{"pty", "", "",
+        "create a pseudo-tty, print its path as the first line on stdout, then write the "
+        "frames to it"},
+       [](O& o, V) { o.use_pty = true; }},
+      {{"linger", "SECONDS", "10",
+        "--pty: after the last frame, wait up to this long for the reader to take every byte"},
+       [](O& o, V v) { o.linger_s = parse_number(v); }},
+      {{"samples-out", "FILE", "", "for each frame, 'x y z 1' (intact) or 'x y z 0'"},
+       [](O& o, V v) { o.samples_path = v; }},
+      {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
+      {{"version", "", "", "the version"}, [](O& o, V) { o.version = true; }},
+  };
+  return table;
+}
+
+void print_help() {
+  const std::string text =
+      std::string(kUsageLine) +
+      "\n"
+      "Plays a USB-serial bridge with a magnetometer inside a device turned by hand.\n"
+      "\n"
+      "options:\n" +
+      magcal::cli::options_help(sim_options()) +
+      "\n"
+      "A reader that stops reading makes magcal-sim wait (backpressure, no busy loop); a tty that\n"
+      "hangs up (EIO) is retried every 200 ms; a closed stdout pipe ends it quietly.\n"
+      "SIGINT/SIGTERM end it cleanly (exit 0); --samples-out then lists the frames written.\n";
+  std::fputs(text.c_str(), stdout);
 }
 
 void set_raw(int fd) {
@@ -173,144 +238,27 @@ timespec add_seconds(timespec t, double seconds) {
 
 int main(int argc, char** argv) {
   using namespace magcal;
-  sim::SimOptions options;
-  std::string output_path, samples_path, truth_path;
-  bool use_pty = false;
-  double linger_s = 10;
-
-  enum : int {
-    kFormat = 256,
-    kChip,
-    kGain,
-    kRate,
-    kCount,
-    kSeed,
-    kNoise,
-    kTruth,
-    kCap,
-    kCapAxis,
-    kTurn,
-    kStuck,
-    kFaults,
-    kOutput,
-    kPty,
-    kLinger,
-    kSamplesOut,
-    kHelp,
-    kVersion
-  };
-  static const option long_options[] = {{"format", required_argument, nullptr, kFormat},
-                                        {"chip", required_argument, nullptr, kChip},
-                                        {"gain", required_argument, nullptr, kGain},
-                                        {"rate", required_argument, nullptr, kRate},
-                                        {"count", required_argument, nullptr, kCount},
-                                        {"seed", required_argument, nullptr, kSeed},
-                                        {"noise", required_argument, nullptr, kNoise},
-                                        {"truth", required_argument, nullptr, kTruth},
-                                        {"cap", required_argument, nullptr, kCap},
-                                        {"cap-axis", required_argument, nullptr, kCapAxis},
-                                        {"turn", required_argument, nullptr, kTurn},
-                                        {"stuck", required_argument, nullptr, kStuck},
-                                        {"faults", required_argument, nullptr, kFaults},
-                                        {"output", required_argument, nullptr, kOutput},
-                                        {"pty", no_argument, nullptr, kPty},
-                                        {"linger", required_argument, nullptr, kLinger},
-                                        {"samples-out", required_argument, nullptr, kSamplesOut},
-                                        {"help", no_argument, nullptr, kHelp},
-                                        {"version", no_argument, nullptr, kVersion},
-                                        {nullptr, 0, nullptr, 0}};
-  opterr = 0;
-  for (;;) {
-    const int c = getopt_long(argc, argv, "", long_options, nullptr);
-    if (c == -1) break;
-    const char* name = c >= kFormat && c <= kVersion ? long_options[c - kFormat].name : "";
-    switch (c) {
-      case kFormat: {
-        const auto format = protocol::parse_format(optarg);
-        if (!format || *format == protocol::Format::automatic) {
-          usage_error(std::string("bad value '") + optarg +
-                      "' for --format (binary, ascii, motioncal)");
-        }
-        options.format = *format;
-        break;
-      }
-      case kChip: {
-        const auto chip = protocol::parse_chip(optarg);
-        if (!chip)
-          usage_error(std::string("bad value '") + optarg + "' for --chip (hmc5883l, qmc5883l)");
-        options.chip = *chip;
-        break;
-      }
-      case kGain: {
-        const std::uint64_t code = parse_count(name, optarg);
-        if (code > 255) usage_error(std::string("bad value '") + optarg + "' for --gain");
-        options.gain_code = static_cast<std::uint8_t>(code);
-        break;
-      }
-      case kRate:
-        options.rate_hz = parse_number(name, optarg);
-        break;
-      case kCount:
-        options.count = parse_count(name, optarg);
-        break;
-      case kSeed:
-        options.seed = parse_count(name, optarg);
-        break;
-      case kNoise:
-        options.noise_counts = parse_number(name, optarg);
-        break;
-      case kTruth:
-        truth_path = optarg;
-        break;
-      case kCap:
-        options.cap_deg = parse_number(name, optarg);
-        break;
-      case kCapAxis: {
-        double axis[3];
-        if (std::sscanf(optarg, "%lf,%lf,%lf", &axis[0], &axis[1], &axis[2]) != 3) {
-          usage_error(std::string("bad value '") + optarg + "' for --cap-axis (X,Y,Z)");
-        }
-        for (int k = 0; k < 3; ++k) options.cap_axis[k] = axis[k];
-        break;
-      }
-      case kTurn:
-        options.turn_deg_per_frame = parse_number(name, optarg);
-        break;
-      case kStuck:
-        if (std::string(optarg) != "x" && std::string(optarg) != "y" && std::string(optarg) != "z")
-          usage_error(std::string("bad value '") + optarg + "' for --stuck (x, y or z)");
-        options.stuck_axis = optarg[0] - 'x';
-        break;
-      case kFaults:
-        try {
-          options.faults = sim::parse_faults(optarg);
-        } catch (const std::invalid_argument& e) {
-          usage_error(e.what());
-        }
-        break;
-      case kOutput:
-        output_path = optarg;
-        break;
-      case kPty:
-        use_pty = true;
-        break;
-      case kLinger:
-        linger_s = parse_number(name, optarg);
-        break;
-      case kSamplesOut:
-        samples_path = optarg;
-        break;
-      case kHelp:
-        print_usage(stdout);
-        return 0;
-      case kVersion:
-        std::printf("magcal-sim %s\n", MAGCAL_VERSION);
-        return 0;
-      default:
-        usage_error(std::string("unknown or incomplete option '") + argv[optind - 1] + "'");
-    }
+  SimCommand given;  // the command line
+  try {
+    const std::vector<std::string> operands = cli::parse(sim_options(), argc, argv, given);
+    if (!operands.empty()) usage_error("unexpected argument '" + operands.front() + "'");
+  } catch (const cli::UsageError& error) {
+    usage_error(error.what());
   }
-  if (optind < argc) usage_error(std::string("unexpected argument '") + argv[optind] + "'");
+  if (given.help) {
+    print_help();
+    return 0;
+  }
+  if (given.version) {
+    std::printf("magcal-sim %s\n", MAGCAL_VERSION);
+    return 0;
+  }
+  sim::SimOptions& options = given.sim;
+  const std::string& output_path = given.output_path;
+  const std::string& samples_path = given.samples_path;
+  const std::string& truth_path = given.truth_path;
+  const bool use_pty = given.use_pty;
+  const double linger_s = given.linger_s;
   if (use_pty && !output_path.empty()) usage_error("--pty and --output exclude each other");
   if (!(linger_s >= 0)) usage_error("--linger must be >= 0");
 

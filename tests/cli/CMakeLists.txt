@@ -13,3 +13,4 @@ add_test(NAME Cli.MagcalVerifyDaemonHelpListsEveryOption
          COMMAND sh ${_help_check} $<TARGET_FILE:magcal> verify --daemon=http://127.0.0.1:1)
 add_test(NAME Cli.MagcalRunHelpListsEveryOption COMMAND sh ${_help_check} $<TARGET_FILE:magcal> run)
 add_test(NAME Cli.MagcaldHelpListsEveryOption COMMAND sh ${_help_check} $<TARGET_FILE:magcald>)
+add_test(NAME Cli.MagcalSimHelpListsEveryOption COMMAND sh ${_help_check} $<TARGET_FILE:magcal-sim>)
