@@ -1,6 +1,7 @@
 // Names of formats, chips and units; make_decoder(). (The gain tables are in decoder.hpp.)
 
 #include "decoders.hpp"
+#include "magcal/enum_names.hpp"
 #include "magcal/protocol/decoder.hpp"
 #include "magcal/protocol/frame.h"
 
@@ -20,36 +21,31 @@ std::unique_ptr<Decoder> make_decoder(const DecoderOptions& options) {
   return detail::make_auto_decoder(options);
 }
 
+// One table per enum; the first spelling of a value is the printed one (enum_names.hpp).
+constexpr EnumName<Format> kFormatNames[] = {{Format::binary, "binary"},
+                                             {Format::ascii, "ascii"},
+                                             {Format::motioncal, "motioncal"},
+                                             {Format::automatic, "auto"},
+                                             {Format::automatic, "automatic"}};
+constexpr EnumName<Chip> kChipNames[] = {{Chip::hmc5883l, "hmc5883l"},
+                                         {Chip::qmc5883l, "qmc5883l"},
+                                         {Chip::hmc5883l, "hmc5883"},
+                                         {Chip::qmc5883l, "qmc5883"}};
+
 const char* to_string(Format format) {
-  switch (format) {
-    case Format::binary:
-      return "binary";
-    case Format::ascii:
-      return "ascii";
-    case Format::motioncal:
-      return "motioncal";
-    case Format::automatic:
-      break;
-  }
-  return "auto";
+  return name_of(kFormatNames, format, "auto");
 }
 
 const char* to_string(Chip chip) {
-  return chip == Chip::qmc5883l ? "qmc5883l" : "hmc5883l";
+  return name_of(kChipNames, chip, "hmc5883l");
 }
 
 std::optional<Format> parse_format(const std::string& text) {
-  if (text == "binary") return Format::binary;
-  if (text == "ascii") return Format::ascii;
-  if (text == "motioncal") return Format::motioncal;
-  if (text == "auto" || text == "automatic") return Format::automatic;
-  return std::nullopt;
+  return parse_name(kFormatNames, text);
 }
 
 std::optional<Chip> parse_chip(const std::string& text) {
-  if (text == "hmc5883l" || text == "hmc5883") return Chip::hmc5883l;
-  if (text == "qmc5883l" || text == "qmc5883") return Chip::qmc5883l;
-  return std::nullopt;
+  return parse_name(kChipNames, text);
 }
 
 Units output_units(const DecoderOptions& options, Format detected) {

@@ -1,0 +1,34 @@
+// Enum <-> string as one table per enum: every row is a value and a spelling. The first row of
+// a value is how it is printed; later rows of the same value are aliases that parsing also
+// accepts. Both directions read the same table, so a spelling cannot be added to one only.
+#pragma once
+
+#include <cstddef>
+#include <optional>
+#include <string_view>
+
+namespace magcal {
+
+template <class Enum>
+struct EnumName {
+  Enum value;
+  const char* name;
+};
+
+// The printed spelling of `value`, or `otherwise` for a value the table lacks.
+template <class Enum, std::size_t N>
+constexpr const char* name_of(const EnumName<Enum> (&table)[N], Enum value, const char* otherwise) {
+  for (const EnumName<Enum>& row : table)
+    if (row.value == value) return row.name;
+  return otherwise;
+}
+
+// The value spelled `text` (exactly, any row), or nullopt.
+template <class Enum, std::size_t N>
+constexpr std::optional<Enum> parse_name(const EnumName<Enum> (&table)[N], std::string_view text) {
+  for (const EnumName<Enum>& row : table)
+    if (text == row.name) return row.value;
+  return std::nullopt;
+}
+
+}  // namespace magcal
