@@ -6,6 +6,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
+#include "magcal/enum_names.hpp"
 #include "magcal/fit/fit.hpp"
 #include "sphere_internal.hpp"
 
@@ -126,54 +127,34 @@ Coverage compute_coverage(const std::vector<Eigen::Vector3d>& samples,
   return detail::coverage_of(samples, nullptr, center, K);
 }
 
+// One table per enum; the first spelling of a value is the printed one (enum_names.hpp).
+constexpr EnumName<Model> kModelNames[] = {{Model::offset, "offset"},
+                                           {Model::diagonal, "diagonal"},
+                                           {Model::full, "full"},
+                                           {Model::automatic, "auto"},
+                                           {Model::automatic, "automatic"}};
+constexpr EnumName<Form> kFormNames[] = {{Form::symmetric, "symmetric"}, {Form::upper, "upper"}};
+constexpr EnumName<Verdict> kVerdictNames[] = {
+    {Verdict::good, "good"}, {Verdict::marginal, "marginal"}, {Verdict::poor, "poor"}};
+
 const char* to_string(Model model) {
-  switch (model) {
-    case Model::offset:
-      return "offset";
-    case Model::diagonal:
-      return "diagonal";
-    case Model::full:
-      return "full";
-    case Model::automatic:
-      return "auto";
-  }
-  return "unknown";
+  return name_of(kModelNames, model, "unknown");
 }
 
 const char* to_string(Form form) {
-  switch (form) {
-    case Form::symmetric:
-      return "symmetric";
-    case Form::upper:
-      return "upper";
-  }
-  return "unknown";
+  return name_of(kFormNames, form, "unknown");
 }
 
 const char* to_string(Verdict verdict) {
-  switch (verdict) {
-    case Verdict::good:
-      return "good";
-    case Verdict::marginal:
-      return "marginal";
-    case Verdict::poor:
-      return "poor";
-  }
-  return "unknown";
+  return name_of(kVerdictNames, verdict, "unknown");
 }
 
 std::optional<Model> parse_model(const std::string& text) {
-  if (text == "offset") return Model::offset;
-  if (text == "diagonal") return Model::diagonal;
-  if (text == "full") return Model::full;
-  if (text == "auto" || text == "automatic") return Model::automatic;
-  return std::nullopt;
+  return parse_name(kModelNames, text);
 }
 
 std::optional<Form> parse_form(const std::string& text) {
-  if (text == "symmetric") return Form::symmetric;
-  if (text == "upper") return Form::upper;
-  return std::nullopt;
+  return parse_name(kFormNames, text);
 }
 
 }  // namespace magcal::fit
