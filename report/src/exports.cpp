@@ -36,6 +36,7 @@
 #include <Eigen/Geometry>
 #include <Eigen/LU>
 
+#include "magcal/enum_names.hpp"
 #include "magcal/report/report.hpp"
 
 namespace magcal::report {
@@ -561,26 +562,18 @@ AutopilotCalibration autopilot_calibration(const nlohmann::json& result_json) {
   return autopilot_from(read_calibration(result_json));
 }
 
+// The format names of ?format= and --format (enum_names.hpp).
+constexpr EnumName<ExportFormat> kExportFormatNames[] = {{ExportFormat::json, "json"},
+                                                         {ExportFormat::c, "c"},
+                                                         {ExportFormat::ardupilot, "ardupilot"},
+                                                         {ExportFormat::px4, "px4"}};
+
 const char* to_string(ExportFormat format) {
-  switch (format) {
-    case ExportFormat::json:
-      return "json";
-    case ExportFormat::c:
-      return "c";
-    case ExportFormat::ardupilot:
-      return "ardupilot";
-    case ExportFormat::px4:
-      return "px4";
-  }
-  return "json";
+  return name_of(kExportFormatNames, format, "json");
 }
 
 std::optional<ExportFormat> parse_export_format(const std::string& text) {
-  if (text == "json") return ExportFormat::json;
-  if (text == "c") return ExportFormat::c;
-  if (text == "ardupilot") return ExportFormat::ardupilot;
-  if (text == "px4") return ExportFormat::px4;
-  return std::nullopt;
+  return parse_name(kExportFormatNames, text);
 }
 
 std::string render_export(const nlohmann::json& result_json, ExportFormat format,
