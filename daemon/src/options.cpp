@@ -1,13 +1,13 @@
 #include "options.hpp"
 
 #include "magcal/cli/option_table.hpp"
+#include "magcal/enum_names.hpp"
 #include "result_hook.hpp"
 
 #include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <fstream>
-#include <map>
 #include <vector>
 
 namespace magcal::daemon {
@@ -30,6 +30,13 @@ std::chrono::milliseconds parse_seconds(const std::string& text) {
     throw std::invalid_argument("expected seconds between 0.01 and 3600, e.g. 2 or 0.5");
   return std::chrono::milliseconds(std::lround(seconds * 1000));
 }
+
+// --log-level's names (enum_names.hpp).
+constexpr EnumName<LogLevel> kLogLevelNames[] = {{LogLevel::error, "error"},
+                                                 {LogLevel::warning, "warning"},
+                                                 {LogLevel::notice, "notice"},
+                                                 {LogLevel::info, "info"},
+                                                 {LogLevel::debug, "debug"}};
 
 // Speeds termios can set (serial_port.cpp maps each to its B constant).
 constexpr int kBaudRates[] = {1200,   2400,   4800,   9600,   19200,  38400,  57600,
@@ -114,15 +121,9 @@ const std::vector<cli::Option<Options>>& option_table() {
        }},
       {{"log-level", "L", "info", "error, warning, notice, info or debug"},
        [](Options& o, const std::string& v) {
-         static const std::map<std::string, LogLevel> levels = {{"error", LogLevel::error},
-                                                                {"warning", LogLevel::warning},
-                                                                {"notice", LogLevel::notice},
-                                                                {"info", LogLevel::info},
-                                                                {"debug", LogLevel::debug}};
-         const auto it = levels.find(v);
-         if (it == levels.end())
-           throw std::invalid_argument("expected error, warning, notice, info or debug");
-         o.log_level = it->second;
+         const auto level = parse_name(kLogLevelNames, v);
+         if (!level) throw std::invalid_argument("expected error, warning, notice, info or debug");
+         o.log_level = *level;
        }},
       {{"reconnect-max", "SECONDS", "2", "cap of the reopen backoff after an unplug"},
        [](Options& o, const std::string& v) { o.reconnect_max = parse_seconds(v); }},
@@ -256,19 +257,7 @@ std::string usage_text() {
 }
 
 const char* to_string(LogLevel level) {
-  switch (level) {
-    case LogLevel::error:
-      return "error";
-    case LogLevel::warning:
-      return "warning";
-    case LogLevel::notice:
-      return "notice";
-    case LogLevel::info:
-      return "info";
-    case LogLevel::debug:
-      return "debug";
-  }
-  return "info";
+  return name_of(kLogLevelNames, level, "info");
 }
 
 }  // namespace magcal::daemon
