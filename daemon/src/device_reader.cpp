@@ -8,6 +8,7 @@
 #include <boost/asio/write.hpp>
 
 #include "log.hpp"
+#include "magcal/enum_names.hpp"
 #include "serial_port.hpp"
 #include "utc_time.hpp"
 
@@ -29,16 +30,12 @@ constexpr int kIdentifyAttempts = 5;
 constexpr std::size_t kMaxPending = 16;
 }  // namespace
 
+constexpr EnumName<SensorState> kSensorStateNames[] = {{SensorState::present, "present"},
+                                                       {SensorState::none, "none"},
+                                                       {SensorState::unknown, "unknown"}};
+
 const char* to_string(SensorState state) {
-  switch (state) {
-    case SensorState::present:
-      return "present";
-    case SensorState::none:
-      return "none";
-    case SensorState::unknown:
-      break;
-  }
-  return "unknown";
+  return name_of(kSensorStateNames, state, "unknown");
 }
 
 DeviceReader::DeviceReader(asio::io_context& io, DeviceConfig config, SessionStore& store)

@@ -8,6 +8,7 @@
 #include <cstring>
 #include <stdexcept>
 
+#include "magcal/enum_names.hpp"
 #include "magcal/protocol/command.hpp"
 
 namespace magcal::protocol {
@@ -29,45 +30,30 @@ std::string hex(unsigned value) {
 
 }  // namespace
 
+// The names of the acks' statuses and of the commands (enum_names.hpp); a code no row names is
+// printed in hex.
+constexpr EnumName<AckStatus> kAckStatusNames[] = {
+    {AckStatus::ok, "OK"},
+    {AckStatus::unknown_command, "UNKNOWN_COMMAND"},
+    {AckStatus::malformed, "MALFORMED"},
+    {AckStatus::bad_crc, "BAD_CRC"},
+    {AckStatus::unsupported_value, "UNSUPPORTED_VALUE"},
+    {AckStatus::not_supported, "NOT_SUPPORTED"},
+    {AckStatus::no_sensor, "NO_SENSOR"},
+    {AckStatus::sensor_error, "SENSOR_ERROR"}};
+constexpr EnumName<std::uint8_t> kCommandNames[] = {
+    {MAGCAL_CMD_IDENTIFY, "identify"},   {MAGCAL_CMD_SET_RATE, "set_rate"},
+    {MAGCAL_CMD_SET_RANGE, "set_range"}, {MAGCAL_CMD_STREAM, "stream"},
+    {MAGCAL_CMD_SELF_TEST, "self_test"}, {MAGCAL_CMD_RESET, "reset"}};
+
 std::string to_string(AckStatus status) {
-  switch (status) {
-    case AckStatus::ok:
-      return "OK";
-    case AckStatus::unknown_command:
-      return "UNKNOWN_COMMAND";
-    case AckStatus::malformed:
-      return "MALFORMED";
-    case AckStatus::bad_crc:
-      return "BAD_CRC";
-    case AckStatus::unsupported_value:
-      return "UNSUPPORTED_VALUE";
-    case AckStatus::not_supported:
-      return "NOT_SUPPORTED";
-    case AckStatus::no_sensor:
-      return "NO_SENSOR";
-    case AckStatus::sensor_error:
-      return "SENSOR_ERROR";
-  }
+  if (const char* name = name_of(kAckStatusNames, status, nullptr)) return name;
   return "NAK_" + hex(static_cast<unsigned>(status));
 }
 
 std::string command_name(std::uint8_t code) {
-  switch (code) {
-    case MAGCAL_CMD_IDENTIFY:
-      return "identify";
-    case MAGCAL_CMD_SET_RATE:
-      return "set_rate";
-    case MAGCAL_CMD_SET_RANGE:
-      return "set_range";
-    case MAGCAL_CMD_STREAM:
-      return "stream";
-    case MAGCAL_CMD_SELF_TEST:
-      return "self_test";
-    case MAGCAL_CMD_RESET:
-      return "reset";
-    default:
-      return hex(code);
-  }
+  if (const char* name = name_of(kCommandNames, code, nullptr)) return name;
+  return hex(code);
 }
 
 std::vector<std::uint8_t> encode_command(std::uint16_t sequence, Command command,
