@@ -7,6 +7,8 @@
 #include <fstream>
 #include <sstream>
 
+#include "magcal/cli/option_table.hpp"
+
 namespace magcal::tools {
 
 report::AcceptanceLimits read_accept_option(const std::string& text) {
@@ -31,6 +33,14 @@ report::AcceptanceLimits read_accept_option(const std::string& text) {
     return report::parse_acceptance_list(text);
   } catch (const report::AcceptanceError& e) {
     throw report::AcceptanceError(std::string("--accept: ") + e.what());
+  }
+}
+
+report::AcceptanceLimits accept_argument(const std::string& text) {
+  try {
+    return read_accept_option(text);
+  } catch (const report::AcceptanceError& error) {
+    throw cli::UsageError(error.what());
   }
 }
 

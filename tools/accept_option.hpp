@@ -13,6 +13,8 @@ namespace magcal::tools {
 // An existing file is read; otherwise text holding '=' is a list. Throws
 // report::AcceptanceError saying which (and why) for anything else.
 report::AcceptanceLimits read_accept_option(const std::string& text);
+// The same, for an option table's setter: throws cli::UsageError with that message.
+report::AcceptanceLimits accept_argument(const std::string& text);
 
 // Adds "acceptance" to `result`, names each failing check on stderr ("<tool>: acceptance
 // failed: coverage_min: 0.61 < 0.9"); returns whether every check passed.

@@ -4,6 +4,8 @@
 
 #include <httplib.h>
 
+#include "magcal/cli/option_table.hpp"
+
 namespace magcal::tools {
 
 using nlohmann::json;
@@ -53,6 +55,14 @@ std::string error_text(const json& reply) {
   if (reply.contains("error") && reply["error"].is_object())
     return reply["error"].value("code", "?") + ": " + reply["error"].value("message", "");
   return reply.dump();
+}
+
+std::string token_argument(const std::string& path) {
+  try {
+    return read_token_file(path);
+  } catch (const DaemonError& error) {
+    throw cli::UsageError(error.what());
+  }
 }
 
 }  // namespace magcal::tools

@@ -24,6 +24,8 @@ class DaemonError : public std::runtime_error {
 
 // The token of --token-file: the file's first line, non-empty. Throws DaemonError.
 std::string read_token_file(const std::string& path);
+// The same, for an option table's setter: throws cli::UsageError with that message.
+std::string token_argument(const std::string& path);
 
 class DaemonClient {
  public:

@@ -172,13 +172,7 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
         "acceptance limits (a file of key = value lines, or e.g. "
         "coverage_min=0.9,radius_std_max=0.02,verdicts=good|marginal); the result gains "
         "\"acceptance\" and the exit status says pass (0) or fail (3)"},
-       [](O& o, V v) {
-         try {
-           o.accept = read_accept_option(v);
-         } catch (const report::AcceptanceError& error) {
-           throw cli::UsageError(error.what());
-         }
-       }},
+       [](O& o, V v) { o.accept = accept_argument(v); }},
       {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
   };
   return table;

@@ -92,13 +92,7 @@ const std::vector<cli::Option<RunOptions>>& run_options() {
          o.daemon = v;
        }},
       {{"token-file", "F", "", "bearer token, first line of F"},
-       [](O& o, V v) {
-         try {
-           o.token = read_token_file(v);
-         } catch (const DaemonError& error) {
-           throw cli::UsageError(error.what());
-         }
-       }},
+       [](O& o, V v) { o.token = token_argument(v); }},
       {{"label", "L", "", "session label (e.g. the unit's serial number)"},
        [](O& o, V v) { o.label = v; }},
       {{"until-coverage", "F", "0.95", "stop when coverage reaches F in (0, 1]"},

@@ -69,13 +69,7 @@ const std::vector<cli::Option<VerifyOptions>>& verify_options() {
          o.calibration = v;
        }},
       {{"accept", "FILE|k=v,...", "", "acceptance limits, as `magcal fit --accept`"},
-       [](O& o, V v) {
-         try {
-           o.accept = read_accept_option(v);
-         } catch (const report::AcceptanceError& error) {
-           throw cli::UsageError(error.what());
-         }
-       }},
+       [](O& o, V v) { o.accept = accept_argument(v); }},
       {{"columns", "a,b,c", "", "the three columns holding x,y,z (as `magcal fit`)"},
        [](O& o, V v) {
          try {

@@ -52,22 +52,10 @@ const std::vector<cli::Option<DaemonVerifyOptions>>& daemon_verify_options() {
       {{"session", "ID", "the current session", "the session whose samples are verified"},
        [](O& o, V v) { o.session = v; }},
       {{"token-file", "F", "", "bearer token, first line of F"},
-       [](O& o, V v) {
-         try {
-           o.token = read_token_file(v);
-         } catch (const DaemonError& error) {
-           throw cli::UsageError(error.what());
-         }
-       }},
+       [](O& o, V v) { o.token = token_argument(v); }},
       {{"accept", "FILE|k=v,...", "magcald's configured limits",
         "acceptance limits overriding magcald's, as `magcal fit --accept`"},
-       [](O& o, V v) {
-         try {
-           o.accept = read_accept_option(v);
-         } catch (const report::AcceptanceError& error) {
-           throw cli::UsageError(error.what());
-         }
-       }},
+       [](O& o, V v) { o.accept = accept_argument(v); }},
       {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
   };
   return table;
