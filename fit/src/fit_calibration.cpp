@@ -135,22 +135,24 @@ std::optional<Eigen::Matrix3d> k_from_a(const Eigen::Matrix3d& A, Form form, dou
   return K;
 }
 
-// Approximate geometric distance (input units) of each sample from the ellipsoid:
-// (g - 1) / |grad g| with g(m) = |L (m - b)|, L^T L = A. Isotropic sensor noise of sigma gives
-// distances of standard deviation sigma in every direction, however strong the soft iron.
-void geometric_residuals(const std::vector<Eigen::Vector3d>& samples, const InputEllipsoid& e,
-                         std::vector<double>& residuals) {
+// Approximate geometric distance (input units) of each sample from the ellipsoid, as its
+// magnitude: |g - 1| / |grad g| with g(m) = |L (m - b)|, L^T L = A. Isotropic sensor noise of
+// sigma gives distances of standard deviation sigma in every direction, however strong the soft
+// iron.
+void absolute_residuals(const std::vector<Eigen::Vector3d>& samples, const InputEllipsoid& e,
+                        std::vector<double>& magnitudes) {
   const Eigen::Matrix3d L =
       k_from_a(e.A, Form::symmetric, 1.0).value_or(Eigen::Matrix3d::Identity());
   const Eigen::Matrix3d LtL = L.transpose() * L;
   const double radius = mean_radius(e.A);
-  residuals.resize(samples.size());
+  magnitudes.resize(samples.size());
   for (std::size_t i = 0; i < samples.size(); ++i) {
     const Eigen::Vector3d d = samples[i] - e.b;
     const double g = (L * d).norm();
     // |grad g| = |L^T L d| / g, so (g - 1) / |grad g| = (g - 1) g / |L^T L d|.
     const double gradient_times_g = (LtL * d).norm();
-    residuals[i] = (g > 1e-12 && gradient_times_g > 0) ? (g - 1) * g / gradient_times_g : -radius;
+    magnitudes[i] =
+        std::abs((g > 1e-12 && gradient_times_g > 0) ? (g - 1) * g / gradient_times_g : -radius);
   }
 }
 
@@ -162,20 +164,22 @@ double median_in_place(std::vector<double>& values) {
   return *middle;
 }
 
-// The jackknife group of each sample: contiguous stretches of the input order (a block
-// jackknife). Real captures' errors are correlated in time — on 40-degree caps of the public
-// ck-explorer capture, thinning to every 4th sample left b's error unchanged while a jackknife
-// over hash-assigned groups doubled its stddev, and that stddev was 4-8x smaller than a
-// jackknife over stretches of time (bench/fit/cap_jackknife.py, fit/README.md "Prior"). Leaving
-// out a stretch takes its correlated error with it; for independent samples any fixed partition
-// serves alike. `seed` is kept for FitOptions::seed (nothing random here now).
-std::vector<std::uint32_t> group_of_samples(std::size_t count, std::size_t groups,
-                                            std::uint64_t seed) {
-  (void)seed;
-  std::vector<std::uint32_t> group(count, 0);
-  if (groups <= 1) return group;
-  for (std::size_t i = 0; i < count; ++i) group[i] = static_cast<std::uint32_t>(i * groups / count);
-  return group;
+// The jackknife group of sample i of `count`: contiguous stretches of the input order (a block
+// jackknife), so a group's moment sums are complete once the stream has passed it and a
+// replicate is the total minus one group. Real captures' errors are correlated in time — on
+// 40-degree caps of the public ck-explorer capture, thinning to every 4th sample left b's error
+// unchanged while a jackknife over hash-assigned groups doubled its stddev, and that stddev was
+// 4-8x smaller than a jackknife over stretches of time (bench/fit/cap_jackknife.py,
+// fit/README.md "Prior"). Leaving out a stretch takes its correlated error with it; for
+// independent samples any fixed partition serves alike. Computed, not stored: a table of it
+// was 4 bytes per sample.
+std::size_t group_of(std::size_t i, std::size_t count, std::size_t groups) {
+  return groups <= 1 ? 0 : i * groups / count;
+}
+
+// The first sample of group g (the smallest i with group_of(i) == g); count for g == groups.
+std::size_t group_begin(std::size_t g, std::size_t count, std::size_t groups) {
+  return groups <= 1 ? (g == 0 ? 0 : count) : (g * count + groups - 1) / groups;
 }
 
 MomentSums total_of(const std::vector<MomentSums>& groups) {
@@ -202,19 +206,20 @@ std::size_t count_true(const std::vector<bool>& mask) {
 // selection adds or removes single samples, so an outlier iteration costs O(changed samples).
 class GroupedMoments {
  public:
+  // FitOptions::seed is not used: nothing here is random (the groups are stretches of time).
   GroupedMoments(const std::vector<Eigen::Vector3d>& samples, const Scaling& scaling,
-                 std::size_t groups, std::uint64_t seed)
-      : samples_(samples),
-        scaling_(scaling),
-        group_(group_of_samples(samples.size(), groups, seed)),
-        sums_(groups),
-        selected_(samples.size(), true) {
-    for (std::size_t i = 0; i < samples.size(); ++i) sums_[group_[i]].add(scaled(i));
+                 std::size_t groups)
+      : samples_(samples), scaling_(scaling), sums_(groups), selected_(samples.size(), true) {
+    const std::size_t n = samples.size();
+    for (std::size_t g = 0; g < groups; ++g) {
+      const std::size_t end = group_begin(g + 1, n, groups);
+      for (std::size_t i = group_begin(g, n, groups); i < end; ++i) sums_[g].add(scaled(i));
+    }
   }
 
   void select(const std::vector<bool>& next) {
     for (std::size_t i = 0; i < samples_.size(); ++i) {
-      if (next[i] != selected_[i]) sums_[group_[i]].add(scaled(i), next[i] ? 1.0 : -1.0);
+      if (next[i] != selected_[i]) sums_[group(i)].add(scaled(i), next[i] ? 1.0 : -1.0);
     }
     selected_ = next;
   }
@@ -228,10 +233,10 @@ class GroupedMoments {
   Eigen::Vector3d scaled(std::size_t i) const {
     return (samples_[i] - scaling_.center) / scaling_.scale;
   }
+  std::size_t group(std::size_t i) const { return group_of(i, samples_.size(), sums_.size()); }
 
   const std::vector<Eigen::Vector3d>& samples_;
   Scaling scaling_;
-  std::vector<std::uint32_t> group_;
   std::vector<MomentSums> sums_;
   std::vector<bool> selected_;
 };
@@ -254,8 +259,7 @@ RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model mode
                          const FitOptions& options) {
   RobustOutcome out;
   const Scaling scaling = initial_scaling(samples);
-  GroupedMoments moments(samples, scaling, std::min(kJackknifeGroups, samples.size()),
-                         options.seed);
+  GroupedMoments moments(samples, scaling, std::min(kJackknifeGroups, samples.size()));
   Solved first = solve_moments(moments.total(), model, scaling, std::nullopt);
   const auto finish = [&](const InputEllipsoid& e) {
     out.fit = RobustFit{e, moments.groups(), moments.selected(), scaling};
@@ -279,15 +283,13 @@ RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model mode
     return out;
   }
   const std::size_t minimum = min_samples(model);
-  std::vector<double> residuals;
-  std::vector<double> magnitudes(samples.size());
-  std::vector<double> work(samples.size());
+  std::vector<double> magnitudes;
+  std::vector<double> work;
   std::vector<bool> next(samples.size(), false);
   // The fit that belongs to the selection held in `moments`.
   std::optional<InputEllipsoid> fitted = current_is_model ? current : std::nullopt;
   for (int iteration = 0; iteration < kMaxOutlierIterations; ++iteration) {
-    geometric_residuals(samples, *current, residuals);
-    for (std::size_t i = 0; i < residuals.size(); ++i) magnitudes[i] = std::abs(residuals[i]);
+    absolute_residuals(samples, *current, magnitudes);
     work = magnitudes;
     if (iteration == 0) {
       const auto keep = static_cast<std::size_t>(kFirstPassKeep * static_cast<double>(work.size()));
