@@ -1,14 +1,11 @@
-# Result JSON, firmware/autopilot exports and the sample-file reader (no device or network I/O).
+# Result JSON and firmware/autopilot exports (no device or network I/O).
 add_library(magcal_report STATIC
   src/result_json.cpp
   src/exports.cpp
-  src/sample_file.cpp
   src/acceptance.cpp
   src/verification_json.cpp)
 target_include_directories(magcal_report PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-# zlib: gzip-compressed sample files (read_sample_path).
-find_package(ZLIB REQUIRED)
 target_link_libraries(magcal_report
   PUBLIC magcal_fit nlohmann_json::nlohmann_json
-  PRIVATE magcal_warnings ZLIB::ZLIB)
+  PRIVATE magcal_warnings)
 target_link_libraries(magcal_report PRIVATE magcal_version)

@@ -13,7 +13,8 @@ file(RELATIVE_PATH MAGCAL_CLIENT_FROM_BINDIR "${CMAKE_INSTALL_FULL_BINDIR}" "${M
 
 add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp verify_command.cpp
   accept_option.cpp client_exec.cpp)
-target_link_libraries(magcal PRIVATE magcal_report magcal_fit magcal_protocol magcal_warnings)
+target_link_libraries(magcal PRIVATE magcal_report magcal_input magcal_fit magcal_protocol
+  magcal_warnings)
 target_link_libraries(magcal PRIVATE magcal_version)
 target_compile_definitions(magcal PRIVATE MAGCAL_CLIENT_FROM_BINDIR="${MAGCAL_CLIENT_FROM_BINDIR}")
 

@@ -18,6 +18,7 @@
 #include "accept_option.hpp"
 #include "commands.hpp"
 #include "magcal/fit/fit.hpp"
+#include "magcal/input/sample_file.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 
@@ -81,7 +82,7 @@ struct UsageError {
 
 struct FitCommandOptions {
   fit::FitOptions fit;
-  report::SampleFileOptions file;
+  input::SampleFileOptions file;
   report::ExportFormat format = report::ExportFormat::json;
   report::ExportOptions export_options;
   std::optional<report::AcceptanceLimits> accept;
@@ -162,7 +163,7 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
         throw UsageError{"--field must be from 0.001 to 1000000"};
     } else if (arg == "--columns") {
       try {
-        options.file.columns = report::parse_column_list(value());
+        options.file.columns = input::parse_column_list(value());
       } catch (const std::invalid_argument& error) {
         throw UsageError{error.what()};
       }
@@ -232,9 +233,9 @@ report::StoredPrior read_prior(const std::string& path) {
   }
 }
 
-report::SampleFile read_input(const FitCommandOptions& options) {
-  if (options.input == "-") return report::read_sample_file(std::cin, options.file);
-  return report::read_sample_path(options.input, options.file);
+input::SampleFile read_input(const FitCommandOptions& options) {
+  if (options.input == "-") return input::read_sample_file(std::cin, options.file);
+  return input::read_sample_path(options.input, options.file);
 }
 
 int run(int argc, char** argv) {
@@ -250,10 +251,10 @@ int run(int argc, char** argv) {
     return 0;
   }
   const std::string name = options.input == "-" ? "stdin" : options.input;
-  report::SampleFile file;
+  input::SampleFile file;
   try {
     file = read_input(options);
-  } catch (const report::SampleFileError& error) {
+  } catch (const input::SampleFileError& error) {
     throw UsageError{name + ": " + error.what()};
   }
   if (file.samples.empty()) {

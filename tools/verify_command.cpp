@@ -17,6 +17,7 @@
 #include "accept_option.hpp"
 #include "commands.hpp"
 #include "magcal/fit/verify.hpp"
+#include "magcal/input/sample_file.hpp"
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
@@ -55,7 +56,7 @@ struct UsageError {
 struct VerifyOptions {
   std::string calibration;
   std::optional<report::AcceptanceLimits> accept;
-  report::SampleFileOptions file;
+  input::SampleFileOptions file;
   std::string input;
   bool help = false;
 };
@@ -93,7 +94,7 @@ VerifyOptions parse_arguments(int argc, char** argv) {
       }
     } else if (arg == "--columns") {
       try {
-        options.file.columns = report::parse_column_list(value());
+        options.file.columns = input::parse_column_list(value());
       } catch (const std::invalid_argument& error) {
         throw UsageError{error.what()};
       }
@@ -135,16 +136,16 @@ int run(int argc, char** argv) {
     throw UsageError{options.calibration + ": " + error.what()};
   }
   const std::string name = options.input == "-" ? "stdin" : options.input;
-  report::SampleFile file;
+  input::SampleFile file;
   try {
     if (options.input == "-") {
-      file = report::read_sample_file(std::cin, options.file);
+      file = input::read_sample_file(std::cin, options.file);
     } else {
       std::ifstream in(options.input);
       if (!in) throw UsageError{"cannot open '" + options.input + "': " + std::strerror(errno)};
-      file = report::read_sample_file(in, options.file);
+      file = input::read_sample_file(in, options.file);
     }
-  } catch (const report::SampleFileError& error) {
+  } catch (const input::SampleFileError& error) {
     throw UsageError{name + ": " + error.what()};
   }
   const fit::VerificationOutcome outcome =

@@ -1,8 +1,7 @@
-# report/: the sample-file reader, the result JSON, the exports, and `magcal fit` as a process.
+# report/: the result JSON, the exports, and `magcal fit` as a process.
 # Also runs under qemu-user in CI's arm64 stage (scripts/arm64-stage.sh selects label arm64).
 set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(report_test
-  sample_file_test.cpp
   result_json_test.cpp
   exports_test.cpp)
 target_link_libraries(report_test PRIVATE magcal_report GTest::gtest_main magcal_warnings)

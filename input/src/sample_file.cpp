@@ -1,4 +1,5 @@
-// The sample-file reader of `magcal fit`: one sample per line, the rules are in report.hpp.
+// The sample-file reader of `magcal fit`: one sample per line, the rules are in sample_file.hpp.
+// Bytes stream through one fixed buffer (LineStream); each line is parsed where it lies.
 #include <algorithm>
 #include <array>
 #include <cctype>
@@ -18,9 +19,11 @@
 #include <unistd.h>
 #include <zlib.h>
 
-#include "magcal/report/report.hpp"
+#include <nlohmann/json.hpp>
 
-namespace magcal::report {
+#include "magcal/input/sample_file.hpp"
+
+namespace magcal::input {
 namespace {
 
 bool is_blank(char c) {
@@ -216,6 +219,7 @@ class SampleFileReader {
   }
 
   void feed(std::string_view line, std::size_t line_number) {
+    bytes_fed_ += line.size() + 1;
     std::string_view trimmed = without_timestamp(trim(line));
     if (trimmed.empty() || trimmed.front() == '#') return;
     if (trimmed.front() == '{') {
@@ -272,10 +276,21 @@ class SampleFileReader {
       }
       throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " + problem);
     }
-    file_.samples.push_back(sample);
+    keep(sample);
   }
 
-  void reserve(std::size_t lines) { file_.samples.reserve(lines); }
+  // The input's size in bytes, when known: the samples are reserved once for it after the
+  // first lines show how long a line is, so they are not copied as they grow.
+  void expect_bytes(std::size_t bytes) { expected_bytes_ = bytes; }
+
+  // A malformed line that the line splitter found: skipped and counted with skip_bad.
+  void skip_or_throw(std::size_t line_number, const std::string& problem) {
+    if (options_.skip_bad) {
+      ++file_.skipped_lines;
+      return;
+    }
+    throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " + problem);
+  }
 
   SampleFile finish() {
     if (needs_header_ && !file_.header && !json_keys_) {  // JSON lines name their keys
@@ -285,6 +300,19 @@ class SampleFileReader {
   }
 
  private:
+  // Samples taken before the reservation is sized: enough lines to know their length.
+  static constexpr std::size_t kLinesBeforeReserve = 64;
+
+  void keep(const Eigen::Vector3d& sample) {
+    file_.samples.push_back(sample);
+    if (expected_bytes_ > 0 && file_.samples.size() == kLinesBeforeReserve) {
+      // Bytes per sample so far, with an eighth to spare for a file whose lines grow longer.
+      const std::size_t per_sample = std::max<std::size_t>(1, bytes_fed_ / kLinesBeforeReserve);
+      file_.samples.reserve(expected_bytes_ / per_sample * 9 / 8 + kLinesBeforeReserve);
+      expected_bytes_ = 0;
+    }
+  }
+
   void resolve_indices() {
     for (std::size_t i = 0; i < 3; ++i) file_.columns[i] = std::stoul(options_.columns[i]) - 1;
     columns_known_ = true;
@@ -385,7 +413,7 @@ class SampleFileReader {
       }
       sample[axis] = value->get<double>();
     }
-    file_.samples.push_back(sample);
+    keep(sample);
   }
 
   // Paths (key steps; "0".."2" index an array) to the x, y and z values.
@@ -506,38 +534,110 @@ class SampleFileReader {
   bool needs_header_ = false;   // some column is given by name
   bool columns_known_ = false;  // file_.columns holds the columns to read
   std::vector<std::string_view> fields_;
-  std::optional<std::array<JsonPath, 3>> json_keys_;  // chosen on the first JSON object
+  std::optional<std::array<JsonPath, 3>> json_keys_;
+  std::size_t expected_bytes_ = 0;  // the input's size, until the samples are reserved for it
+  std::size_t bytes_fed_ = 0;  // bytes of the lines fed so far  // chosen on the first JSON object
+};
+
+}  // namespace
+
+namespace {
+
+// Feeds a reader line by line from a source read into one buffer of kMaxLineBytes: a line is
+// handed on as a view into the buffer, an unfinished one moved to the front before the next
+// read. Nothing grows with the input. `read_some(into, room)` returns the bytes it put there, 0
+// at the end, and throws SampleFileError on a read error.
+class LineStream {
+ public:
+  explicit LineStream(SampleFileReader& reader)
+      : reader_(reader), buffer_(new char[kMaxLineBytes]) {}
+
+  template <typename ReadSome>
+  void run(ReadSome&& read_some) {
+    std::size_t held = 0;  // bytes of an unfinished line at the front of the buffer
+    bool bom_checked = false;
+    while (true) {
+      const std::size_t got = read_some(buffer_.get() + held, kMaxLineBytes - held);
+      const bool at_end = got == 0;
+      std::string_view data(buffer_.get(), held + got);
+      if (!bom_checked) {
+        if (data.size() < 3 && !at_end) {  // too little yet to tell
+          held = data.size();
+          continue;
+        }
+        bom_checked = true;
+        // A UTF-8 byte order mark (spreadsheet CSV exports write one) would glue onto the
+        // first name.
+        if (data.substr(0, 3) == "\xEF\xBB\xBF") data.remove_prefix(3);
+      }
+      std::size_t start = 0;
+      while (true) {
+        const std::size_t end = data.find('\n', start);
+        if (end == std::string_view::npos) break;
+        line(data.substr(start, end - start));
+        start = end + 1;
+      }
+      std::string_view rest = data.substr(start);
+      if (at_end) {
+        if (!rest.empty()) line(rest);
+        return;
+      }
+      if (rest.size() == kMaxLineBytes) {  // no newline in a whole buffer
+        too_long();
+        rest = {};
+      }
+      std::memmove(buffer_.get(), rest.data(), rest.size());
+      held = rest.size();
+    }
+  }
+
+ private:
+  void line(std::string_view text) {
+    ++line_number_;
+    if (discarding_) {  // the end of a line too long to hold, already counted
+      discarding_ = false;
+      return;
+    }
+    reader_.feed(text, line_number_);
+  }
+
+  // A full buffer without a newline: malformed, or skipped up to its newline with skip_bad.
+  void too_long() {
+    if (discarding_) return;
+    reader_.skip_or_throw(line_number_ + 1, "longer than " + std::to_string(kMaxLineBytes) +
+                                                " bytes, not a sample line");
+    discarding_ = true;
+  }
+
+  SampleFileReader& reader_;
+  std::unique_ptr<char[]> buffer_;
+  std::size_t line_number_ = 0;
+  bool discarding_ = false;  // inside a line too long to hold
 };
 
 }  // namespace
 
 SampleFile read_sample_text(std::string_view all, const SampleFileOptions& options) {
   SampleFileReader reader(options);
-  reader.reserve(static_cast<std::size_t>(std::count(all.begin(), all.end(), '\n')) + 1);
-  // A UTF-8 byte order mark (spreadsheet CSV exports write one) would glue onto the first name.
-  if (all.substr(0, 3) == "\xEF\xBB\xBF") all.remove_prefix(3);
-  std::size_t line_number = 0;
-  std::size_t start = 0;
-  while (start < all.size()) {
-    std::size_t end = all.find('\n', start);
-    if (end == std::string_view::npos) end = all.size();
-    ++line_number;
-    reader.feed(all.substr(start, end - start), line_number);
-    start = end + 1;
-  }
+  LineStream lines(reader);
+  lines.run([&all](char* into, std::size_t room) {
+    const std::size_t got = std::min(room, all.size());
+    std::memcpy(into, all.data(), got);
+    all.remove_prefix(got);
+    return got;
+  });
   return reader.finish();
 }
 
 SampleFile read_sample_file(std::istream& in, const SampleFileOptions& options) {
-  // Read everything first, then split lines in memory: per-line std::getline was the reader's
-  // main cost on a 1e5-line file.
-  std::string text;
-  char chunk[1 << 16];
-  while (in.read(chunk, sizeof chunk) || in.gcount() > 0) {
-    text.append(chunk, static_cast<std::size_t>(in.gcount()));
-  }
-  if (in.bad()) throw SampleFileError(0, "read error");
-  return read_sample_text(text, options);
+  SampleFileReader reader(options);
+  LineStream lines(reader);
+  lines.run([&in](char* into, std::size_t room) {
+    in.read(into, static_cast<std::streamsize>(room));
+    if (in.bad()) throw SampleFileError(0, "read error");
+    return static_cast<std::size_t>(in.gcount());
+  });
+  return reader.finish();
 }
 
 namespace {
@@ -547,16 +647,7 @@ bool ends_with(const std::string& text, std::string_view suffix) {
          std::string_view(text).substr(text.size() - suffix.size()) == suffix;
 }
 
-// A whole file's bytes, read straight into one uninitialised buffer of the file's size: a
-// string would be zero-filled first and stdio would copy every byte once more (perf of a 1e6-line
-// `magcal fit`: that copy and its page faults were 13 % of the process).
-struct FileBytes {
-  std::unique_ptr<char[]> bytes;
-  std::size_t size = 0;
-  std::string_view view() const { return {bytes.get(), size}; }
-};
-
-FileBytes read_plain(const std::string& path) {
+SampleFile read_plain(const std::string& path, const SampleFileOptions& options) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) throw SampleFileError(0, "cannot open '" + path + "': " + std::strerror(errno));
   struct Closer {
@@ -564,54 +655,47 @@ FileBytes read_plain(const std::string& path) {
     ~Closer() { ::close(fd); }
   } closer{fd};
   struct stat info {};
-  std::size_t capacity = 1 << 16;  // a pipe or a tty: grown as it comes
-  if (::fstat(fd, &info) == 0 && S_ISREG(info.st_mode) && info.st_size > 0)
-    capacity = static_cast<std::size_t>(info.st_size) + 1;  // +1: sees the end in one read
-  FileBytes file{std::unique_ptr<char[]>(new char[capacity]), 0};
-  while (true) {
-    if (file.size == capacity) {  // grew while being read, or not a regular file
-      auto bigger = std::unique_ptr<char[]>(new char[capacity * 2]);
-      std::memcpy(bigger.get(), file.bytes.get(), file.size);
-      file.bytes = std::move(bigger);
-      capacity *= 2;
-    }
-    const ssize_t got = ::read(fd, file.bytes.get() + file.size, capacity - file.size);
-    if (got == 0) break;
-    if (got < 0) {
-      if (errno == EINTR) continue;
-      throw SampleFileError(0, "cannot read '" + path + "': " + std::strerror(errno));
-    }
-    file.size += static_cast<std::size_t>(got);
+  SampleFileReader reader(options);
+  if (::fstat(fd, &info) == 0 && S_ISREG(info.st_mode) && info.st_size > 0) {
+    reader.expect_bytes(static_cast<std::size_t>(info.st_size));
   }
-  return file;
+  LineStream lines(reader);
+  lines.run([&](char* into, std::size_t room) {
+    while (true) {
+      const ssize_t got = ::read(fd, into, room);
+      if (got >= 0) return static_cast<std::size_t>(got);
+      if (errno != EINTR) {
+        throw SampleFileError(0, "cannot read '" + path + "': " + std::strerror(errno));
+      }
+    }
+  });
+  return reader.finish();
 }
 
-std::string read_gzip(const std::string& path) {
+SampleFile read_gzip(const std::string& path, const SampleFileOptions& options) {
   const std::unique_ptr<gzFile_s, int (*)(gzFile)> file(gzopen(path.c_str(), "rb"), &gzclose);
   if (!file) throw SampleFileError(0, "cannot open '" + path + "': " + std::strerror(errno));
   gzbuffer(file.get(), 1 << 17);
-  std::string text;
-  char chunk[1 << 16];
-  while (true) {
-    const int got = gzread(file.get(), chunk, sizeof chunk);
+  SampleFileReader reader(options);
+  LineStream lines(reader);
+  lines.run([&](char* into, std::size_t room) {
+    const int got = gzread(file.get(), into, static_cast<unsigned>(room));
     if (got < 0) {
       int code = 0;
       const char* message = gzerror(file.get(), &code);
       throw SampleFileError(0, "'" + path + "' is not valid gzip data: " +
                                    (code == Z_ERRNO ? std::strerror(errno) : message));
     }
-    if (got == 0) break;
-    text.append(chunk, static_cast<std::size_t>(got));
-  }
-  return text;
+    return static_cast<std::size_t>(got);
+  });
+  return reader.finish();
 }
 
 }  // namespace
 
 SampleFile read_sample_path(const std::string& path, const SampleFileOptions& options) {
-  if (ends_with(path, ".gz")) return read_sample_text(read_gzip(path), options);
-  const FileBytes file = read_plain(path);
-  return read_sample_text(file.view(), options);
+  if (ends_with(path, ".gz")) return read_gzip(path, options);
+  return read_plain(path, options);
 }
 
 bool is_magnetometer_name(std::string_view name, int axis) {
@@ -637,4 +721,4 @@ std::vector<std::string> parse_column_list(const std::string& text) {
   return columns;
 }
 
-}  // namespace magcal::report
+}  // namespace magcal::input

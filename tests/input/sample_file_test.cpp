@@ -6,9 +6,9 @@
 
 #include <gtest/gtest.h>
 
-#include "magcal/report/report.hpp"
+#include "magcal/input/sample_file.hpp"
 
-namespace magcal::report {
+namespace magcal::input {
 namespace {
 
 struct ReadCase {
@@ -177,9 +177,9 @@ TEST(ColumnList, SplitsThreeEntries) {
 }
 
 }  // namespace
-}  // namespace magcal::report
+}  // namespace magcal::input
 
-namespace magcal::report {
+namespace magcal::input {
 namespace {
 
 // Files as people have them: loggers' metadata before the header, other sensors' columns,
@@ -293,4 +293,4 @@ TEST(SampleFile, ReadsJsonLines) {
 }
 
 }  // namespace
-}  // namespace magcal::report
+}  // namespace magcal::input

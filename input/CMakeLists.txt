@@ -1,0 +1,8 @@
+# The sample-file reader of the command-line tools (files, stdin, gzip). No device or network I/O.
+add_library(magcal_input STATIC src/sample_file.cpp)
+target_include_directories(magcal_input PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+# zlib: gzip-compressed sample files (read_sample_path).
+find_package(ZLIB REQUIRED)
+target_link_libraries(magcal_input
+  PUBLIC Eigen3::Eigen
+  PRIVATE nlohmann_json::nlohmann_json magcal_warnings ZLIB::ZLIB)

@@ -1,0 +1,95 @@
+// The sample-file reader of `magcal fit` and `magcal verify`: files as people have them
+// (CSV with metadata and headers, serial-monitor logs, JSON lines, gzip) turned into samples.
+// Reading files is this library's one job; fit/ and protocol/ do no I/O.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <istream>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <Eigen/Core>
+
+namespace magcal::input {
+
+struct SampleFileOptions {
+  // Empty: the first three numeric columns. Otherwise three 1-based indices or header names,
+  // e.g. {"4","5","6"} or {"mx","my","mz"}.
+  std::vector<std::string> columns;
+  bool skip_bad = false;  // skip and count malformed lines instead of failing
+};
+
+struct SampleFile {
+  std::vector<Eigen::Vector3d> samples;
+  std::size_t skipped_lines = 0;
+  // Lines before the header with fewer than three numbers (a logger's "Fs,50.00"), and tagged
+  // serial-monitor records other than "Raw:" (MotionCal's "Uni:", "Cal1:"): read past, counted.
+  std::size_t ignored_lines = 0;
+  // For a person, e.g. the fitted columns are named like an accelerometer's.
+  std::vector<std::string> warnings;
+  std::optional<std::vector<std::string>> header;  // header names when a header line was found
+  std::array<std::size_t, 3> columns{0, 1, 2};     // 0-based columns the samples were taken from
+};
+
+// Error with the 1-based line number it concerns (0 when not about one line).
+class SampleFileError : public std::runtime_error {
+ public:
+  SampleFileError(std::size_t line, const std::string& message)
+      : std::runtime_error(message), line_(line) {}
+  std::size_t line() const { return line_; }
+
+ private:
+  std::size_t line_;
+};
+
+// Reads one sample per line: numbers separated by commas or whitespace; '#' lines and a header
+// line are skipped. Throws SampleFileError for a malformed line unless skip_bad.
+//
+// Rules:
+// - A separator is a run of spaces/tabs holding at most one comma; "1,,3" has an empty field 2.
+// - Before the header or the first data line, a line with fewer than three numbers is metadata
+//   (a logger's "Fs,50.00", "Initialization time,60"): counted in ignored_lines.
+// - The header is the first such line none of whose fields is a number; its names are kept.
+//   Selecting columns by name requires it.
+// - Default columns: the header's magnetometer columns when it names them (mx/my/mz, mag_x,
+//   magX, Mx, MagX, compass_x, ...; see is_magnetometer_name), else the first three fields that
+//   are numbers on the first data line. A warning when a fitted column is named like another
+//   sensor's (ax, gyro_x, ...).
+// - An Arduino serial-monitor timestamp "12:01:02.345 -> " before a line is dropped. A line
+//   "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" (the PJRC MotionCal serial format) is a sample of its
+//   fields 7-9; other tagged lines ("Uni:", "Cal1:") are counted in ignored_lines.
+// - A line starting with '{' is a JSON object: the three values are the keys named by
+//   `columns`, else magnetometer-named keys ("mx", "mag_x", ...), else an array of three or an
+//   object {x, y, z} under "mag", "magnetometer", "compass" or "m".
+// - Malformed (an error naming the line, or skipped and counted with skip_bad): a selected field
+//   missing, empty, not a number, out of range, NaN or Inf. Fields not selected are not checked.
+// - An unknown column name or a bad column spec is an error even with skip_bad (line 0, or the
+//   header's line), listing the header's names.
+// - A line longer than kMaxLineBytes is malformed (the reader holds one buffer of that size).
+//
+// Every form streams: the bytes pass through one buffer of kMaxLineBytes, each line is parsed
+// in place where it lies, and only the samples are kept.
+SampleFile read_sample_file(std::istream& in, const SampleFileOptions& options);
+// The same over text already in memory.
+SampleFile read_sample_text(std::string_view text, const SampleFileOptions& options);
+// Reads the file at `path` (gzip-compressed when the name ends in ".gz"); throws
+// SampleFileError (line 0) when it cannot be opened, read or decompressed.
+SampleFile read_sample_path(const std::string& path, const SampleFileOptions& options);
+
+// The reader's one buffer, and so the longest line it takes (bytes, newline excluded): far
+// beyond any sample line, small enough to stay in cache.
+inline constexpr std::size_t kMaxLineBytes = std::size_t{1} << 18;
+
+// True for a column name that says magnetometer axis `axis` (0 x, 1 y, 2 z), ignoring case and
+// '_', '.', '-', ' ': mx, magx, mag_x, magnetometer_x, compass_x, hx, x_mag, mx_raw, ...
+bool is_magnetometer_name(std::string_view name, int axis);
+
+// Splits "a,b,c" into the three column specs of SampleFileOptions::columns; throws
+// std::invalid_argument unless there are exactly three non-empty entries.
+std::vector<std::string> parse_column_list(const std::string& text);
+
+}  // namespace magcal::input
