@@ -202,20 +202,38 @@ std::size_t count_true(const std::vector<bool>& mask) {
   return static_cast<std::size_t>(std::count(mask.begin(), mask.end(), true));
 }
 
+// The scaled coordinates and the per-group moment sums of all samples: where every model's
+// robust fit starts, so the automatic walk over three models makes them once. FitOptions::seed
+// is not used: nothing here is random (the groups are stretches of time).
+struct StartingMoments {
+  Scaling scaling;
+  std::vector<MomentSums> groups;
+};
+
+StartingMoments starting_moments(const std::vector<Eigen::Vector3d>& samples) {
+  StartingMoments start;
+  start.scaling = initial_scaling(samples);
+  const std::size_t n = samples.size();
+  const std::size_t groups = std::min(kJackknifeGroups, n);
+  start.groups.resize(groups);
+  for (std::size_t g = 0; g < groups; ++g) {
+    const std::size_t end = group_begin(g + 1, n, groups);
+    for (std::size_t i = group_begin(g, n, groups); i < end; ++i) {
+      start.groups[g].add((samples[i] - start.scaling.center) / start.scaling.scale);
+    }
+  }
+  return start;
+}
+
 // Per-group moment sums of the selected samples in fixed scaled coordinates. Changing the
 // selection adds or removes single samples, so an outlier iteration costs O(changed samples).
 class GroupedMoments {
  public:
-  // FitOptions::seed is not used: nothing here is random (the groups are stretches of time).
-  GroupedMoments(const std::vector<Eigen::Vector3d>& samples, const Scaling& scaling,
-                 std::size_t groups)
-      : samples_(samples), scaling_(scaling), sums_(groups), selected_(samples.size(), true) {
-    const std::size_t n = samples.size();
-    for (std::size_t g = 0; g < groups; ++g) {
-      const std::size_t end = group_begin(g + 1, n, groups);
-      for (std::size_t i = group_begin(g, n, groups); i < end; ++i) sums_[g].add(scaled(i));
-    }
-  }
+  GroupedMoments(const std::vector<Eigen::Vector3d>& samples, const StartingMoments& start)
+      : samples_(samples),
+        scaling_(start.scaling),
+        sums_(start.groups),
+        selected_(samples.size(), true) {}
 
   void select(const std::vector<bool>& next) {
     for (std::size_t i = 0; i < samples_.size(); ++i) {
@@ -256,10 +274,10 @@ struct RobustOutcome {
 // Fit, then repeatedly: residuals of all samples, drop those beyond kOutlierThreshold robust
 // sigmas, refit on the rest, until the set is stable.
 RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model model,
-                         const FitOptions& options) {
+                         const FitOptions& options, const StartingMoments& start) {
   RobustOutcome out;
-  const Scaling scaling = initial_scaling(samples);
-  GroupedMoments moments(samples, scaling, std::min(kJackknifeGroups, samples.size()));
+  const Scaling& scaling = start.scaling;
+  GroupedMoments moments(samples, start);
   Solved first = solve_moments(moments.total(), model, scaling, std::nullopt);
   const auto finish = [&](const InputEllipsoid& e) {
     out.fit = RobustFit{e, moments.groups(), moments.selected(), scaling};
@@ -478,8 +496,8 @@ CandidateOutcome refused(RefusalCode code, std::string message) {
 
 // Fits one model: robust estimate, jackknife, verification, verdict.
 CandidateOutcome fit_model(const std::vector<Eigen::Vector3d>& samples, Model model,
-                           const FitOptions& options) {
-  RobustOutcome robust = robust_fit(samples, model, options);
+                           const FitOptions& options, const StartingMoments& start) {
+  RobustOutcome robust = robust_fit(samples, model, options, start);
   if (!robust.fit) return refused(robust.refusal.code, robust.refusal.message);
   const double target = options.field.value_or(1.0);
   Solved main =
@@ -631,7 +649,7 @@ std::optional<FitRefusal> detail::check_input(const std::vector<Eigen::Vector3d>
 std::optional<detail::ModelFit> detail::fit_single_model(
     const std::vector<Eigen::Vector3d>& samples, Model model, const FitOptions& options,
     FitRefusal& refusal) {
-  CandidateOutcome fitted = fit_model(samples, model, options);
+  CandidateOutcome fitted = fit_model(samples, model, options, starting_moments(samples));
   if (!fitted.candidate) refusal = fitted.refusal;
   return std::move(fitted.candidate);
 }
@@ -660,8 +678,9 @@ FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const Fi
     outcome.refusal = std::move(refusal);
     return outcome;
   }
+  const StartingMoments start = starting_moments(samples);
   if (options.model != Model::automatic) {
-    CandidateOutcome fitted = fit_model(samples, options.model, options);
+    CandidateOutcome fitted = fit_model(samples, options.model, options, start);
     if (fitted.candidate) {
       outcome.result = std::move(fitted.candidate->result);
     } else {
@@ -690,7 +709,7 @@ FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const Fi
   };
   std::optional<Candidate> chosen;
   for (Model m : order) {
-    CandidateOutcome c = fit_model(samples, m, options);
+    CandidateOutcome c = fit_model(samples, m, options, start);
     if (!c.candidate) {
       if (!first_refusal) first_refusal = c.refusal;
       note(m, c.refusal.message);

@@ -181,11 +181,17 @@ std::string_view without_timestamp(std::string_view line) {
 }
 
 // A serial record tag, "Raw:" in "Raw:1,2,3": letters and digits, then ':' (not a time).
+// ASCII only, inline: the tag test runs on every line (std::isalnum is a call into the C
+// library per character).
+bool is_ascii_letter(char c) {
+  return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z');
+}
+
 std::optional<std::string_view> record_tag(std::string_view line) {
-  std::size_t i = 0;
-  while (i < line.size() && std::isalnum(static_cast<unsigned char>(line[i]))) ++i;
-  if (i == 0 || i >= line.size() || line[i] != ':') return std::nullopt;
-  if (!std::isalpha(static_cast<unsigned char>(line[0]))) return std::nullopt;
+  if (line.empty() || !is_ascii_letter(line[0])) return std::nullopt;
+  std::size_t i = 1;
+  while (i < line.size() && (is_ascii_letter(line[i]) || (line[i] >= '0' && line[i] <= '9'))) ++i;
+  if (i >= line.size() || line[i] != ':') return std::nullopt;
   return line.substr(0, i);
 }
 
