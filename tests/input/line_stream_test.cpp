@@ -1,0 +1,188 @@
+// The reader streams through one buffer of kMaxLineBytes: lines that straddle a refill, a file
+// many buffers long, short reads from a pipe, a line too long to hold. Every source (text,
+// istream, a real file, a FIFO, gzip written by zlib) must give the samples libc's strtod reads
+// from the same lines.
+#include <sys/stat.h>
+#include <unistd.h>
+#include <zlib.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "magcal/input/sample_file.hpp"
+
+namespace magcal::input {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct TempDir {
+  fs::path path;
+  TempDir() {
+    std::string pattern = (fs::temp_directory_path() / "magcal-input-XXXXXX").string();
+    path = ::mkdtemp(pattern.data());
+  }
+  ~TempDir() { fs::remove_all(path); }
+};
+
+void write_text(const fs::path& path, const std::string& text) {
+  std::ofstream out(path, std::ios::binary);
+  out << text;
+}
+
+// Lines of varying length (padding and comments between them), so the buffer's refills fall
+// inside lines, at line ends and inside comments. `bytes` is a lower bound on the text's size.
+std::string varied_file(std::size_t bytes) {
+  std::string text = "mx,my,mz\n";
+  unsigned state = 12345;
+  const auto next = [&state] {
+    state = state * 1103515245u + 12345u;
+    return (state >> 8) % 100000;
+  };
+  while (text.size() < bytes) {
+    char line[128];
+    std::snprintf(line, sizeof line, "%*s%.3f, %u.%02u,%d.5\n", static_cast<int>(next() % 7), "",
+                  -200.0 + static_cast<double>(next()) / 97.0, next(), next() % 100,
+                  static_cast<int>(next()) - 50000);
+    text += line;
+    if (next() % 53 == 0) text += "# a comment line " + std::string(next() % 300, '=') + "\n";
+  }
+  return text;
+}
+
+// The samples libc reads from the same text: strtod on the three comma-separated fields of
+// every line that is not the header or a comment.
+std::vector<Eigen::Vector3d> strtod_samples(const std::string& text) {
+  std::vector<Eigen::Vector3d> out;
+  std::istringstream in(text);
+  std::string line;
+  std::getline(in, line);  // the header
+  while (std::getline(in, line)) {
+    if (line.find('#') != std::string::npos) continue;
+    const char* p = line.c_str();
+    char* end = nullptr;
+    Eigen::Vector3d m;
+    for (int axis = 0; axis < 3; ++axis) {
+      m[axis] = std::strtod(p, &end);
+      p = end;
+      while (*p == ',' || *p == ' ') ++p;
+    }
+    out.push_back(m);
+  }
+  return out;
+}
+
+void expect_same_samples(const SampleFile& file, const std::vector<Eigen::Vector3d>& expected) {
+  ASSERT_EQ(file.samples.size(), expected.size());
+  for (std::size_t i = 0; i < expected.size(); ++i) {
+    ASSERT_EQ(file.samples[i], expected[i]) << "sample " << i;
+  }
+}
+
+TEST(LineStream, EverySourceReadsAFileManyBuffersLongLikeStrtod) {
+  const std::string text = varied_file(5 * kMaxLineBytes + 123);
+  const std::vector<Eigen::Vector3d> expected = strtod_samples(text);
+  ASSERT_GT(expected.size(), 20000u);  // ~30 bytes a line over five buffers
+  TempDir dir;
+  const fs::path plain = dir.path / "samples.csv";
+  write_text(plain, text);
+  const fs::path packed = dir.path / "samples.csv.gz";
+  {
+    gzFile out = gzopen(packed.c_str(), "wb");
+    ASSERT_NE(out, nullptr);
+    ASSERT_EQ(gzwrite(out, text.data(), static_cast<unsigned>(text.size())),
+              static_cast<int>(text.size()));
+    ASSERT_EQ(gzclose(out), Z_OK);
+  }
+  std::istringstream stream(text);
+  const SampleFileOptions options;
+  for (const auto& [legend, file] :
+       {std::pair{"text", read_sample_text(text, options)},
+        std::pair{"istream", read_sample_file(stream, options)},
+        std::pair{"file", read_sample_path(plain.string(), options)},
+        std::pair{"gzip", read_sample_path(packed.string(), options)}}) {
+    SCOPED_TRACE(legend);
+    expect_same_samples(file, expected);
+    EXPECT_EQ(file.skipped_lines, 0u);
+    ASSERT_TRUE(file.header.has_value());
+    EXPECT_EQ(file.header->at(0), "mx");
+  }
+}
+
+TEST(LineStream, ShortReadsFromAPipeSplitNothingWrongly) {
+  // A byte order mark and a header arriving one byte per write, then lines in odd pieces: the
+  // reader sees whatever read() returns.
+  const std::string text = "\xEF\xBB\xBF" + varied_file(3 * kMaxLineBytes);
+  const std::vector<Eigen::Vector3d> expected = strtod_samples(text.substr(3));
+  TempDir dir;
+  const fs::path fifo = dir.path / "pipe";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  std::thread writer([&] {
+    std::FILE* out = std::fopen(fifo.c_str(), "wb");
+    if (out == nullptr) return;
+    std::setvbuf(out, nullptr, _IONBF, 0);
+    std::size_t at = 0;
+    std::size_t piece = 1;
+    while (at < text.size()) {
+      const std::size_t n = std::min(piece, text.size() - at);
+      std::fwrite(text.data() + at, 1, n, out);
+      at += n;
+      piece = at < 64 ? 1 : (piece * 7 + 3) % 9001 + 1;
+    }
+    std::fclose(out);
+  });
+  const SampleFile file = read_sample_path(fifo.string(), {});
+  writer.join();
+  expect_same_samples(file, expected);
+  ASSERT_TRUE(file.header.has_value());
+  EXPECT_EQ(file.header->at(0), "mx");  // the mark did not glue onto the first name
+}
+
+TEST(LineStream, ALineTooLongToHoldIsMalformedAndSkipBadReadsOnAfterIt) {
+  const std::string text = "1 2 3\n" + std::string(kMaxLineBytes + 10, '7') + "\n4 5 6\n" +
+                           std::string(3 * kMaxLineBytes, ' ') + "8\n7 8 9\n1 abc 3\n";
+  try {
+    read_sample_text(text, {});
+    ADD_FAILURE() << "a line of " << kMaxLineBytes + 10 << " bytes was taken";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(error.line(), 2u);
+    EXPECT_NE(std::string(error.what()).find("line 2: longer than"), std::string::npos)
+        << error.what();
+  }
+  SampleFileOptions skip;
+  skip.skip_bad = true;
+  const SampleFile file = read_sample_text(text, skip);
+  ASSERT_EQ(file.samples.size(), 3u);
+  EXPECT_EQ(file.samples[1], Eigen::Vector3d(4, 5, 6));
+  EXPECT_EQ(file.samples[2], Eigen::Vector3d(7, 8, 9));
+  EXPECT_EQ(file.skipped_lines, 3u);  // two long lines and "1 abc 3"
+  // Line numbers after the long lines still count every line.
+  skip.skip_bad = false;
+  try {
+    read_sample_text(text.substr(6 + kMaxLineBytes + 11), skip);  // from "4 5 6"
+    ADD_FAILURE() << "no error";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(error.line(), 2u);
+  }
+}
+
+TEST(LineStream, ALastLineWithoutANewlineIsASample) {
+  const SampleFile file = read_sample_text("1 2 3\n4 5 6", {});
+  ASSERT_EQ(file.samples.size(), 2u);
+  EXPECT_EQ(file.samples[1], Eigen::Vector3d(4, 5, 6));
+  std::istringstream empty("");
+  EXPECT_TRUE(read_sample_file(empty, {}).samples.empty());
+  const SampleFile only_bom = read_sample_text("\xEF\xBB", {});  // shorter than a mark
+  EXPECT_TRUE(only_bom.samples.empty());
+}
+
+}  // namespace
+}  // namespace magcal::input
