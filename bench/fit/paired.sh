@@ -1,0 +1,73 @@
+#!/usr/bin/env bash
+# Paired, interleaved whole-process benchmark of `magcal fit` against the numpy Li-Griffiths
+# script (and, when given, an older magcal binary) on the same files. Each round runs every
+# program once, in an order that rotates per round, so a shared machine's load falls on all of
+# them alike; the figures are medians over the rounds of /usr/bin/time's wall, CPU (user + sys,
+# 10 ms steps) and peak RSS, and, when perf is installed, perf stat's task-clock (CPU in ms,
+# /usr/bin/time's own ~1 ms included), with the load average before and after. hyperfine (compare.sh) runs one program's
+# runs back to back, which a load that changes by the minute turns into a difference.
+# Needs python3-numpy (install-deps.sh with MAGCAL_WITH_BENCH=1). Figures: fit/README.md "Speed".
+# usage: bench/fit/paired.sh [BUILD_DIR] [ROUNDS] [OLD_MAGCAL]   (default: build 11)
+set -euo pipefail
+here=$(cd "$(dirname "$0")" && pwd)
+build=${1:-build}
+rounds=${2:-11}
+old=${3:-}
+magcal=$build/tools/magcal
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+py=/usr/bin/python3  # Debian's, which has python3-numpy
+perf=$(command -v perf || true)
+
+names=(magcal numpy)
+[[ -n "$old" ]] && names+=(magcal-old)
+command_of() {  # name file
+  case $1 in
+    magcal) echo "$magcal fit $2" ;;
+    magcal-old) echo "$old fit $2" ;;
+    numpy) echo "$py $here/li_griffiths.py $2" ;;
+  esac
+}
+
+median() { sort -g | awk '{v[NR] = $1} END {print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2}'; }
+
+for n in 100000 1000000; do
+  file=$work/samples-$n.txt
+  "$py" "$here/make_samples.py" "$n" "$file"
+  for name in "${names[@]}"; do $(command_of "$name" "$file") >/dev/null; done  # warm the cache
+  load_before=$(cut -d' ' -f1-3 /proc/loadavg)
+  for ((round = 0; round < rounds; round++)); do
+    count=${#names[@]}
+    for ((k = 0; k < count; k++)); do
+      name=${names[$(((round + k) % count))]}
+      # shellcheck disable=SC2046
+      if [[ -n "$perf" ]]; then
+        "$perf" stat -x, -e task-clock -o "$work/p" -- \
+          /usr/bin/time -f "%e %U %S %M" -o "$work/t" $(command_of "$name" "$file") >/dev/null
+        awk -F, '/task-clock/ {print $1}' "$work/p" >>"$work/$name-$n.task"
+      else
+        /usr/bin/time -f "%e %U %S %M" -o "$work/t" $(command_of "$name" "$file") >/dev/null
+      fi
+      read -r wall user sys rss <"$work/t"
+      echo "$wall" >>"$work/$name-$n.wall"
+      echo "$user $sys" | awk '{print $1 + $2}' >>"$work/$name-$n.cpu"
+      echo "$rss" >>"$work/$name-$n.rss"
+    done
+    paste <(tail -n1 "$work/magcal-$n.wall") <(tail -n1 "$work/numpy-$n.wall") |
+      awk '{print $1 / $2}' >>"$work/ratio-$n"
+  done
+  load_after=$(cut -d' ' -f1-3 /proc/loadavg)
+  echo "== $n lines, $rounds rounds, load average before $load_before, after $load_after"
+  for name in "${names[@]}"; do
+    printf '%-11s wall %6.3f s  cpu %6.3f s  peak RSS %6.1f MB\n' "$name" \
+      "$(median <"$work/$name-$n.wall")" "$(median <"$work/$name-$n.cpu")" \
+      "$(median <"$work/$name-$n.rss" | awk '{print $1 / 1024}')"
+    if [[ -n "$perf" ]]; then
+      printf '%-11s task-clock %.1f ms\n' "$name" "$(median <"$work/$name-$n.task")"
+    fi
+  done
+  awk -v a="$(median <"$work/magcal-$n.wall")" -v b="$(median <"$work/numpy-$n.wall")" \
+    -v c="$(median <"$work/magcal-$n.cpu")" -v d="$(median <"$work/numpy-$n.cpu")" \
+    -v r="$(median <"$work/ratio-$n")" \
+    'BEGIN {printf "magcal / numpy: wall %.3f (median of the rounds\x27 ratios %.3f), cpu %.3f\n", a / b, r, c / d}'
+done
