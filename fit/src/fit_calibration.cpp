@@ -210,9 +210,10 @@ struct StartingMoments {
   std::vector<MomentSums> groups;
 };
 
-StartingMoments starting_moments(const std::vector<Eigen::Vector3d>& samples) {
+StartingMoments starting_moments(const std::vector<Eigen::Vector3d>& samples,
+                                 const Scaling& scaling) {
   StartingMoments start;
-  start.scaling = initial_scaling(samples);
+  start.scaling = scaling;
   const std::size_t n = samples.size();
   const std::size_t groups = std::min(kJackknifeGroups, n);
   start.groups.resize(groups);
@@ -608,8 +609,12 @@ void widen_by_model_choice(Candidate& simpler, const FitResult& reference) {
 
 }  // namespace
 
-std::optional<FitRefusal> detail::check_input(const std::vector<Eigen::Vector3d>& samples,
-                                              Model model) {
+namespace {
+
+// check_input, also handing out the scaling it computed (the fit's first two passes over the
+// samples) when `scaling` is not null.
+std::optional<FitRefusal> check_input_scaled(const std::vector<Eigen::Vector3d>& samples,
+                                             Model model, Scaling* scaling) {
   const std::size_t needed = min_samples(model);
   if (samples.size() < needed) {
     return FitRefusal{RefusalCode::too_few_samples,
@@ -623,6 +628,7 @@ std::optional<FitRefusal> detail::check_input(const std::vector<Eigen::Vector3d>
     }
   }
   const Scaling s = initial_scaling(samples);
+  if (scaling != nullptr) *scaling = s;
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
   for (const auto& m : samples) {
     const Eigen::Vector3d x = (m - s.center) / (s.scale > 0 ? s.scale : 1.0);
@@ -646,10 +652,18 @@ std::optional<FitRefusal> detail::check_input(const std::vector<Eigen::Vector3d>
   return std::nullopt;
 }
 
+}  // namespace
+
+std::optional<FitRefusal> detail::check_input(const std::vector<Eigen::Vector3d>& samples,
+                                              Model model) {
+  return check_input_scaled(samples, model, nullptr);
+}
+
 std::optional<detail::ModelFit> detail::fit_single_model(
     const std::vector<Eigen::Vector3d>& samples, Model model, const FitOptions& options,
     FitRefusal& refusal) {
-  CandidateOutcome fitted = fit_model(samples, model, options, starting_moments(samples));
+  CandidateOutcome fitted =
+      fit_model(samples, model, options, starting_moments(samples, initial_scaling(samples)));
   if (!fitted.candidate) refusal = fitted.refusal;
   return std::move(fitted.candidate);
 }
@@ -674,11 +688,12 @@ FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const Fi
         FitRefusal{RefusalCode::invalid_option, "the target field must be a positive number"};
     return outcome;
   }
-  if (auto refusal = detail::check_input(samples, options.model)) {
+  Scaling scaling;
+  if (auto refusal = check_input_scaled(samples, options.model, &scaling)) {
     outcome.refusal = std::move(refusal);
     return outcome;
   }
-  const StartingMoments start = starting_moments(samples);
+  const StartingMoments start = starting_moments(samples, scaling);
   if (options.model != Model::automatic) {
     CandidateOutcome fitted = fit_model(samples, options.model, options, start);
     if (fitted.candidate) {
