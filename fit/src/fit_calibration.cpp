@@ -1,7 +1,9 @@
 // fit_calibration: robust ALS ellipsoid fit, jackknife standard deviations, verdict.
 // The method and every threshold are described in fit/README.md.
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <string>
 #include <utility>
@@ -156,12 +158,36 @@ void absolute_residuals(const std::vector<Eigen::Vector3d>& samples, const Input
   }
 }
 
-// Median of `values`, which it reorders.
-double median_in_place(std::vector<double>& values) {
-  if (values.empty()) return 0;
-  const auto middle = values.begin() + static_cast<std::ptrdiff_t>(values.size() / 2);
-  std::nth_element(values.begin(), middle, values.end());
-  return *middle;
+// The k-th smallest (0-based) of `values`: the value std::nth_element puts at k, found without
+// copying or reordering them all. Non-negative doubles order like their bit patterns, so a
+// histogram of the patterns' top 16 bits (exponent and 4 mantissa bits: 1/16 of an octave per
+// bucket) finds the bucket holding it, and only that bucket is copied to `work` and selected.
+// A NaN has no place in that order: then it is nth_element over a copy of all, as before.
+double kth_smallest(const std::vector<double>& values, std::size_t k, std::vector<double>& work) {
+  constexpr int kShift = 48;
+  constexpr std::uint64_t kNanFloor = 0x7FF0000000000001;  // the smallest NaN pattern above +inf
+  std::vector<std::uint32_t> count(std::size_t{1} << (64 - kShift), 0);
+  bool ordered = true;
+  for (double v : values) {
+    const auto bits = std::bit_cast<std::uint64_t>(v);
+    ordered = ordered && bits < kNanFloor;
+    ++count[bits >> kShift];
+  }
+  if (!ordered) {
+    work = values;
+    std::nth_element(work.begin(), work.begin() + static_cast<std::ptrdiff_t>(k), work.end());
+    return work[k];
+  }
+  std::size_t bucket = 0;
+  std::size_t below = 0;  // values in the buckets before `bucket`
+  while (below + count[bucket] <= k) below += count[bucket++];
+  work.clear();
+  for (double v : values) {
+    if ((std::bit_cast<std::uint64_t>(v) >> kShift) == bucket) work.push_back(v);
+  }
+  const auto at = work.begin() + static_cast<std::ptrdiff_t>(k - below);
+  std::nth_element(work.begin(), at, work.end());
+  return *at;
 }
 
 // The jackknife group of sample i of `count`: contiguous stretches of the input order (a block
@@ -309,17 +335,16 @@ RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model mode
   std::optional<InputEllipsoid> fitted = current_is_model ? current : std::nullopt;
   for (int iteration = 0; iteration < kMaxOutlierIterations; ++iteration) {
     absolute_residuals(samples, *current, magnitudes);
-    work = magnitudes;
     if (iteration == 0) {
-      const auto keep = static_cast<std::size_t>(kFirstPassKeep * static_cast<double>(work.size()));
-      const auto cut =
-          work.begin() + static_cast<std::ptrdiff_t>(std::max<std::size_t>(keep, 1) - 1);
-      std::nth_element(work.begin(), cut, work.end());
-      for (std::size_t i = 0; i < samples.size(); ++i) next[i] = magnitudes[i] <= *cut;
+      const auto keep =
+          static_cast<std::size_t>(kFirstPassKeep * static_cast<double>(magnitudes.size()));
+      const double cut = kth_smallest(magnitudes, std::max<std::size_t>(keep, 1) - 1, work);
+      for (std::size_t i = 0; i < samples.size(); ++i) next[i] = magnitudes[i] <= cut;
     } else {
       // Scale floor: exact (noise-free) data must not lose samples to rounding.
       const double floor = 1e-9 * mean_radius(current->A);
-      const double sigma = std::max(kMadToSigma * median_in_place(work), floor);
+      const double median = kth_smallest(magnitudes, magnitudes.size() / 2, work);
+      const double sigma = std::max(kMadToSigma * median, floor);
       for (std::size_t i = 0; i < samples.size(); ++i) {
         next[i] = magnitudes[i] <= kOutlierThreshold * sigma;
       }
