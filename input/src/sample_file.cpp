@@ -6,6 +6,7 @@
 #include <cerrno>
 #include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstring>
 #include <memory>
@@ -15,6 +16,7 @@
 #include <vector>
 
 #include <fcntl.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 #include <zlib.h>
@@ -195,6 +197,21 @@ std::optional<std::string_view> record_tag(std::string_view line) {
   return line.substr(0, i);
 }
 
+// Asks for transparent huge pages under a large buffer about to be filled front to back. On
+// this project's VM every first write to a 4 KiB page is a fault: perf of a 1e6-line `magcal
+// fit` put 12 % of it in the stores into the sample vector plus 13 % in the kernel, and with
+// 2 MiB pages (glibc.malloc.hugetlb=1 as a test) the process took 25-35 % less CPU. Advice only:
+// without THP, or where madvise refuses, nothing changes.
+void advise_huge_pages(const void* data, std::size_t bytes) {
+  constexpr std::size_t kWorthIt = std::size_t{4} << 20;  // several huge pages at least
+  if (bytes < kWorthIt) return;
+  const auto page = static_cast<std::uintptr_t>(::sysconf(_SC_PAGESIZE));
+  const auto first = reinterpret_cast<std::uintptr_t>(data);
+  const std::uintptr_t begin = (first + page - 1) / page * page;
+  const std::uintptr_t end = (first + bytes) / page * page;
+  if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+}
+
 // The PJRC MotionCal serial format: "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" (accelerometer 8192 LSB/g,
 // gyroscope 16 LSB/(deg/s), magnetometer 10 LSB/uT); the magnetometer is fields 7-9.
 constexpr std::array<std::size_t, 3> kMotionCalRawColumns{6, 7, 8};
@@ -315,6 +332,7 @@ class SampleFileReader {
       // Bytes per sample so far, with an eighth to spare for a file whose lines grow longer.
       const std::size_t per_sample = std::max<std::size_t>(1, bytes_fed_ / kLinesBeforeReserve);
       file_.samples.reserve(expected_bytes_ / per_sample * 9 / 8 + kLinesBeforeReserve);
+      advise_huge_pages(file_.samples.data(), file_.samples.capacity() * sizeof(Eigen::Vector3d));
       expected_bytes_ = 0;
     }
   }
