@@ -20,6 +20,7 @@
 #include "commands.hpp"
 #include "magcal/cli/option_table.hpp"
 #include "magcal/fit/fit.hpp"
+#include "magcal/input/sample_file.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 
@@ -50,7 +51,7 @@ struct UsageError {
 
 struct FitCommandOptions {
   fit::FitOptions fit;
-  report::SampleFileOptions file;
+  input::SampleFileOptions file;
   report::ExportFormat format = report::ExportFormat::json;
   report::ExportOptions export_options;
   std::optional<report::AcceptanceLimits> accept;
@@ -124,7 +125,7 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
         "mx,my,mz"},
        [](O& o, V v) {
          try {
-           o.file.columns = report::parse_column_list(v);
+           o.file.columns = input::parse_column_list(v);
          } catch (const std::invalid_argument& error) {
            throw cli::UsageError(error.what());
          }
@@ -207,9 +208,9 @@ report::StoredPrior read_prior(const std::string& path) {
   }
 }
 
-report::SampleFile read_input(const FitCommandOptions& options) {
-  if (options.input == "-") return report::read_sample_file(std::cin, options.file);
-  return report::read_sample_path(options.input, options.file);
+input::SampleFile read_input(const FitCommandOptions& options) {
+  if (options.input == "-") return input::read_sample_file(std::cin, options.file);
+  return input::read_sample_path(options.input, options.file);
 }
 
 int run(int argc, char** argv) {
@@ -230,10 +231,10 @@ int run(int argc, char** argv) {
     return 0;
   }
   const std::string name = options.input == "-" ? "stdin" : options.input;
-  report::SampleFile file;
+  input::SampleFile file;
   try {
     file = read_input(options);
-  } catch (const report::SampleFileError& error) {
+  } catch (const input::SampleFileError& error) {
     throw UsageError{name + ": " + error.what()};
   }
   if (file.samples.empty()) {

@@ -19,6 +19,7 @@
 #include "commands.hpp"
 #include "magcal/cli/option_table.hpp"
 #include "magcal/fit/verify.hpp"
+#include "magcal/input/sample_file.hpp"
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
@@ -47,7 +48,7 @@ struct UsageError {
 struct VerifyOptions {
   std::string calibration;
   std::optional<report::AcceptanceLimits> accept;
-  report::SampleFileOptions file;
+  input::SampleFileOptions file;
   std::string input;
   bool help = false;
 };
@@ -73,7 +74,7 @@ const std::vector<cli::Option<VerifyOptions>>& verify_options() {
       {{"columns", "a,b,c", "", "the three columns holding x,y,z (as `magcal fit`)"},
        [](O& o, V v) {
          try {
-           o.file.columns = report::parse_column_list(v);
+           o.file.columns = input::parse_column_list(v);
          } catch (const std::invalid_argument& error) {
            throw cli::UsageError(error.what());
          }
@@ -129,16 +130,16 @@ int run(int argc, char** argv) {
     throw UsageError{options.calibration + ": " + error.what()};
   }
   const std::string name = options.input == "-" ? "stdin" : options.input;
-  report::SampleFile file;
+  input::SampleFile file;
   try {
     if (options.input == "-") {
-      file = report::read_sample_file(std::cin, options.file);
+      file = input::read_sample_file(std::cin, options.file);
     } else {
       std::ifstream in(options.input);
       if (!in) throw UsageError{"cannot open '" + options.input + "': " + std::strerror(errno)};
-      file = report::read_sample_file(in, options.file);
+      file = input::read_sample_file(in, options.file);
     }
-  } catch (const report::SampleFileError& error) {
+  } catch (const input::SampleFileError& error) {
     throw UsageError{name + ": " + error.what()};
   }
   const fit::VerificationOutcome outcome =
