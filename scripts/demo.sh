@@ -19,9 +19,8 @@ if ! { cmake -S . -B build/demo -DCMAKE_BUILD_TYPE=Release -DMAGCAL_BUILD_TESTS=
 fi
 
 state=$(mktemp -d)
-# gain=2: the HMC5883L's ±1.9 Ga range (820 LSB/G), the one PX4's driver sets; the simulator's
-# field then reads about 28 µT, an Earth-like field (at the chip's default gain it is 21 µT).
-build/demo/daemon/magcald --device sim:rate=160,gain=2 --listen "127.0.0.1:$port" --state-dir "$state" \
+# The simulated HMC5883L at its default gain (1090 LSB/G) in a 48 µT field, a mid-latitude Earth's.
+build/demo/daemon/magcald --device sim:rate=160 --listen "127.0.0.1:$port" --state-dir "$state" \
   2>"$state/magcald.log" &
 daemon=$!
 trap 'kill $daemon 2>/dev/null; wait $daemon 2>/dev/null; rm -rf "$state"' EXIT

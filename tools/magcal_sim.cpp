@@ -26,6 +26,7 @@
 #include <cstring>
 #include <ctime>
 #include <memory>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -54,8 +55,9 @@ void print_usage(std::FILE* out) {
       "  --count N                         frames to emit (default: until interrupted)\n"
       "  --seed N                          random seed (default 1)\n"
       "  --noise SIGMA                     Gaussian sensor noise, counts (default 3.6)\n"
-      "  --truth FILE.json                 {\"K\": [[..],[..],[..]], \"b\": [..]} (default: thesis "
-      "K_m, b_m)\n"
+      "  --truth FILE.json                 {\"field_ut\": F, \"soft_iron\": [[..],[..],[..]],\n"
+      "                                    \"hard_iron_ut\": [..]} (default: the thesis's shape)\n"
+      "  --field UT                        the field's strength, uT (default 48, mid-latitude)\n"
       "  --cap DEG                         directions within DEG of --cap-axis (default 180 = "
       "all)\n"
       "  --cap-axis X,Y,Z                  axis of the cap (default 0,0,1)\n"
@@ -175,6 +177,7 @@ int main(int argc, char** argv) {
   using namespace magcal;
   sim::SimOptions options;
   std::string output_path, samples_path, truth_path;
+  std::optional<double> field_ut;  // --field, over the truth file's
   bool use_pty = false;
   double linger_s = 10;
 
@@ -187,6 +190,7 @@ int main(int argc, char** argv) {
     kSeed,
     kNoise,
     kTruth,
+    kField,
     kCap,
     kCapAxis,
     kTurn,
@@ -207,6 +211,7 @@ int main(int argc, char** argv) {
                                         {"seed", required_argument, nullptr, kSeed},
                                         {"noise", required_argument, nullptr, kNoise},
                                         {"truth", required_argument, nullptr, kTruth},
+                                        {"field", required_argument, nullptr, kField},
                                         {"cap", required_argument, nullptr, kCap},
                                         {"cap-axis", required_argument, nullptr, kCapAxis},
                                         {"turn", required_argument, nullptr, kTurn},
@@ -261,6 +266,9 @@ int main(int argc, char** argv) {
         break;
       case kTruth:
         truth_path = optarg;
+        break;
+      case kField:
+        field_ut = parse_number(name, optarg);
         break;
       case kCap:
         options.cap_deg = parse_number(name, optarg);
@@ -317,6 +325,7 @@ int main(int argc, char** argv) {
   std::unique_ptr<sim::BridgeSimulator> simulator;
   try {
     if (!truth_path.empty()) options.truth = sim::load_truth_file(truth_path);
+    if (field_ut) options.truth.field_ut = *field_ut;
     simulator = std::make_unique<sim::BridgeSimulator>(options);
   } catch (const std::invalid_argument& e) {
     usage_error(e.what());

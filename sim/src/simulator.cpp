@@ -3,8 +3,9 @@
 // Model: the field direction u in device axes wanders smoothly -- the device turns with an
 // angular velocity that is an Ornstein-Uhlenbeck process (it speeds up, slows down, changes axis
 // the way a hand does) -- either over the whole sphere or inside a cap of half-angle cap_deg
-// about cap_axis. The chip reads m = K^-1 u + b + noise (the thesis model C = K (m - b) solved
-// for m), rounded to the chip's integer counts.
+// about cap_axis. The chip reads m = S (field_ut u) + hard_iron_ut in uT (Truth), turned into
+// counts by its datasheet sensitivity at the gain it is set to, plus noise, rounded to the chip's
+// integer counts. The thesis model C = K (m - b) is that solved for u: true_calibration.
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -35,14 +36,57 @@ Vec3 normalized(const Vec3& v) {
   return {v[0] / n, v[1] / n, v[2] / n};
 }
 
+double determinant(const double k[3][3]) {
+  return k[0][0] * (k[1][1] * k[2][2] - k[1][2] * k[2][1]) -
+         k[0][1] * (k[1][0] * k[2][2] - k[1][2] * k[2][0]) +
+         k[0][2] * (k[1][0] * k[2][1] - k[1][1] * k[2][0]);
+}
+
+// inverse = adjugate / det (adjugate[r][c] = cofactor[c][r]); det != 0 (validate checks it).
+void invert(const double k[3][3], double out[3][3]) {
+  const double det = determinant(k);
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) {
+      const int r1 = (c + 1) % 3, r2 = (c + 2) % 3, c1 = (r + 1) % 3, c2 = (r + 2) % 3;
+      out[r][c] = (k[r1][c1] * k[r2][c2] - k[r1][c2] * k[r2][c1]) / det;
+    }
+  }
+}
+
 }  // namespace
+
+TrueCalibration true_calibration(const Truth& truth, protocol::Chip chip, std::uint8_t gain_code,
+                                 Unit units) {
+  // One uT in `units`: counts by the chip's datasheet sensitivity, else the units table.
+  double per_ut = 0;
+  if (units == Unit::counts) {
+    const auto lsb = protocol::lsb_per_gauss(chip, gain_code);
+    if (!lsb) throw std::invalid_argument("true_calibration: no such gain code for this chip");
+    per_ut = *lsb / 100;
+  } else if (const auto factor = conversion_factor(Unit::microtesla, units)) {
+    per_ut = *factor;
+  } else {
+    throw std::invalid_argument("true_calibration: units must be counts or physical");
+  }
+  // m = per_ut (F S u + h)  =>  u = (per_ut F S)^-1 (m - per_ut h).
+  TrueCalibration out;
+  double s_inverse[3][3];
+  invert(truth.soft_iron, s_inverse);
+  const double scale = per_ut * truth.field_ut;
+  for (std::size_t r = 0; r < 3; ++r) {
+    for (std::size_t c = 0; c < 3; ++c) out.K[r][c] = s_inverse[r][c] / scale;
+    out.b[r] = truth.hard_iron_ut[r] * per_ut;
+  }
+  // The mean semi-axis, det(K)^(-1/3), as the fit defines field_radius.
+  out.field_radius = scale * std::cbrt(std::abs(determinant(truth.soft_iron)));
+  return out;
+}
 
 struct BridgeSimulator::State {
   SimOptions options;
   std::mt19937_64 rng;
   std::normal_distribution<double> gauss{0.0, 1.0};
   std::uniform_real_distribution<double> uniform{0.0, 1.0};
-  double k_inverse[3][3] = {};
   Vec3 axis{};          // cap axis, unit
   double cos_cap = -1;  // cosine of the cap half-angle
   Vec3 u{};             // field direction in device axes, unit
@@ -53,23 +97,9 @@ struct BridgeSimulator::State {
   bool streaming = true;
 
   explicit State(const SimOptions& o) : options(o), rng(o.seed), initial(o) {
-    invert(o.truth.K);
     axis = normalized({o.cap_axis[0], o.cap_axis[1], o.cap_axis[2]});
     cos_cap = std::cos(o.cap_deg * kPi / 180.0);
     u = random_start();
-  }
-
-  void invert(const double k[3][3]) {
-    const double det = k[0][0] * (k[1][1] * k[2][2] - k[1][2] * k[2][1]) -
-                       k[0][1] * (k[1][0] * k[2][2] - k[1][2] * k[2][0]) +
-                       k[0][2] * (k[1][0] * k[2][1] - k[1][1] * k[2][0]);
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) {
-        // inverse = adjugate / det; adjugate[r][c] = cofactor[c][r]
-        const int r1 = (c + 1) % 3, r2 = (c + 2) % 3, c1 = (r + 1) % 3, c2 = (r + 2) % 3;
-        k_inverse[r][c] = (k[r1][c1] * k[r2][c2] - k[r1][c2] * k[r2][c1]) / det;
-      }
-    }
   }
 
   Vec3 random_unit() {
@@ -115,21 +145,16 @@ struct BridgeSimulator::State {
     }
   }
 
-  // The truth is in counts at the gain the simulator was made with; at another gain the same
-  // field reads in proportion to that gain's sensitivity.
-  double gain_scale() const {
-    return *protocol::lsb_per_gauss(options.chip, options.gain_code) /
-           *protocol::lsb_per_gauss(initial.chip, initial.gain_code);
-  }
-
   Vec3 reading() {
+    // Counts per uT at the current gain (1 G = 100 uT): a gain change mid-session changes the
+    // counts, never the field.
+    const double counts_per_ut = *protocol::lsb_per_gauss(options.chip, options.gain_code) / 100;
+    const Truth& t = options.truth;
     Vec3 m{};
-    const double scale = gain_scale();
     for (std::size_t r = 0; r < 3; ++r) {
-      m[r] = (k_inverse[r][0] * u[0] + k_inverse[r][1] * u[1] + k_inverse[r][2] * u[2] +
-              options.truth.b[r]) *
-                 scale +
-             options.noise_counts * gauss(rng);
+      const double field_ut = t.field_ut * (t.soft_iron[r][0] * u[0] + t.soft_iron[r][1] * u[1] +
+                                            t.soft_iron[r][2] * u[2]);
+      m[r] = (field_ut + t.hard_iron_ut[r]) * counts_per_ut + options.noise_counts * gauss(rng);
     }
     if (options.stuck_axis >= 0) m[static_cast<std::size_t>(options.stuck_axis)] = kStuckCounts;
     return m;

@@ -79,12 +79,13 @@ bool set_fault(Faults& faults, std::string_view key, std::string_view value) {
 }
 
 bool all_finite(const Truth& truth) {
-  for (const auto& row : truth.K) {
+  if (!std::isfinite(truth.field_ut)) return false;
+  for (const auto& row : truth.soft_iron) {
     for (double v : row) {
       if (!std::isfinite(v)) return false;
     }
   }
-  for (double v : truth.b) {
+  for (double v : truth.hard_iron_ut) {
     if (!std::isfinite(v)) return false;
   }
   return true;
@@ -109,28 +110,47 @@ Faults parse_faults(const std::string& spec) {
   return faults;
 }
 
+namespace {
+
+// The checks a truth from a file or from the code both pass (validate and parse_truth_json).
+void check_truth(const Truth& truth) {
+  if (!all_finite(truth)) fail("truth: field_ut, soft_iron and hard_iron_ut must be finite");
+  if (truth.field_ut <= 0) fail("truth: field_ut must be > 0 uT");
+  if (std::abs(determinant(truth.soft_iron)) < 1e-12) fail("truth: soft_iron is singular");
+}
+
+}  // namespace
+
 Truth parse_truth_json(const std::string& json_text) {
   const auto json = nlohmann::json::parse(json_text, nullptr, /*allow_exceptions=*/false);
   if (json.is_discarded() || !json.is_object()) fail("truth: not a JSON object");
   Truth truth;
-  const auto k = json.find("K");
-  const auto b = json.find("b");
-  if (k == json.end() || !k->is_array() || k->size() != 3) fail("truth: \"K\" must be a 3x3 array");
-  for (std::size_t r = 0; r < 3; ++r) {
-    const auto& row = (*k)[r];
-    if (!row.is_array() || row.size() != 3) fail("truth: \"K\" must be a 3x3 array");
-    for (std::size_t c = 0; c < 3; ++c) {
-      if (!row[c].is_number()) fail("truth: \"K\" entries must be numbers");
-      truth.K[r][c] = row[c].get<double>();
+  for (const auto& [key, value] : json.items()) {
+    if (key == "field_ut") {
+      if (!value.is_number()) fail("truth: \"field_ut\" must be a number (uT)");
+      truth.field_ut = value.get<double>();
+    } else if (key == "soft_iron") {
+      if (!value.is_array() || value.size() != 3) fail("truth: \"soft_iron\" must be a 3x3 array");
+      for (std::size_t r = 0; r < 3; ++r) {
+        const auto& row = value[r];
+        if (!row.is_array() || row.size() != 3) fail("truth: \"soft_iron\" must be a 3x3 array");
+        for (std::size_t c = 0; c < 3; ++c) {
+          if (!row[c].is_number()) fail("truth: \"soft_iron\" entries must be numbers");
+          truth.soft_iron[r][c] = row[c].get<double>();
+        }
+      }
+    } else if (key == "hard_iron_ut") {
+      if (!value.is_array() || value.size() != 3) fail("truth: \"hard_iron_ut\" must be 3 numbers");
+      for (std::size_t i = 0; i < 3; ++i) {
+        if (!value[i].is_number()) fail("truth: \"hard_iron_ut\" must be 3 numbers");
+        truth.hard_iron_ut[i] = value[i].get<double>();
+      }
+    } else {
+      // The old {"K", "b"} in counts meant a different field on every chip and gain.
+      fail("truth: unknown key \"" + key + "\" (known: field_ut, soft_iron, hard_iron_ut)");
     }
   }
-  if (b == json.end() || !b->is_array() || b->size() != 3) fail("truth: \"b\" must be 3 numbers");
-  for (std::size_t i = 0; i < 3; ++i) {
-    if (!(*b)[i].is_number()) fail("truth: \"b\" must be 3 numbers");
-    truth.b[i] = (*b)[i].get<double>();
-  }
-  if (!all_finite(truth)) fail("truth: K and b must be finite");
-  if (std::abs(determinant(truth.K)) < 1e-30) fail("truth: K is singular");
+  check_truth(truth);
   return truth;
 }
 
@@ -161,8 +181,7 @@ void validate(const SimOptions& o) {
   for (double p : {o.faults.corrupt, o.faults.garbage, o.faults.drop, o.faults.overflow}) {
     if (!(p >= 0 && p <= 1)) fail("faults: probabilities must be in [0, 1]");
   }
-  if (!all_finite(o.truth)) fail("truth: K and b must be finite");
-  if (std::abs(determinant(o.truth.K)) < 1e-30) fail("truth: K is singular");
+  check_truth(o.truth);
   if (!protocol::lsb_per_gauss(o.chip, o.gain_code)) {
     fail(std::string("gain: code ") + std::to_string(o.gain_code) +
          " is not a gain setting of the " + protocol::to_string(o.chip) +
@@ -181,6 +200,7 @@ SimOptions parse_sim_spec(const std::string& spec_text) {
   if (spec.substr(0, 4) == "sim:") spec.remove_prefix(4);
   SimOptions o;
   const char* what = "sim spec";
+  bool field_set = false;
   for_each_pair(spec, what, [&](std::string_view key, std::string_view value) {
     try {
       if (key == "rate") {
@@ -225,11 +245,17 @@ SimOptions parse_sim_spec(const std::string& spec_text) {
           fail("bad value '" + std::string(value) + "' for stuck (x, y or z)");
         o.stuck_axis = value[0] - 'x';
       } else if (key == "truth") {
+        const double field_ut = o.truth.field_ut;
+        const bool field_given = field_set;
         o.truth = load_truth_file(std::string(value));
+        if (field_given) o.truth.field_ut = field_ut;  // field= wins whatever the order
+      } else if (key == "field") {
+        o.truth.field_ut = parse_double(key, value);
+        field_set = true;
       } else if (!set_fault(o.faults, key, value)) {
         fail("unknown key '" + std::string(key) +
              "' (known: rate, count, seed, noise, format, chip, gain, cap, cap-axis, turn, "
-             "stuck, corrupt, garbage, drop, overflow, truth)");
+             "stuck, corrupt, garbage, drop, overflow, truth, field)");
       }
     } catch (const std::invalid_argument& e) {
       throw std::invalid_argument(std::string(what) + ": " + e.what());

@@ -37,7 +37,7 @@ const port = await new Promise((resolve) => {
   });
 });
 const stateDir = fs.mkdtempSync(path.join(os.tmpdir(), 'magcal-cost-'));
-const daemon = spawn(magcald, ['--device', `sim:rate=${RATE_HZ},gain=2`, '--listen', `127.0.0.1:${port}`,
+const daemon = spawn(magcald, ['--device', `sim:rate=${RATE_HZ}`, '--listen', `127.0.0.1:${port}`,
                                '--state-dir', stateDir], { stdio: 'ignore' });
 const base = `http://127.0.0.1:${port}`;
 for (let i = 0; ; i++) {

@@ -101,9 +101,9 @@ async function startDaemon(name, extraArgs = [], again = null, simExtra = '') {
   const stateDir = again ? again.stateDir : fs.mkdtempSync(path.join(os.tmpdir(), `magcal-browser-${name}-`));
   if (!again) cleanups.push(() => fs.rmSync(stateDir, { recursive: true, force: true }));
   const port = again ? again.port : await freePort();
-  // gain=2: the HMC5883L's ±1.9 Ga range, at which the simulator reads an Earth-like field (28 µT),
-  // so a good capture can pass every check.
-  const args = ['--device', `sim:rate=${SIM_RATE_HZ},gain=2${simExtra}`, '--listen', `127.0.0.1:${port}`,
+  // The simulator's default field is Earth-like (48 µT) at the chip's default gain, so a good
+  // capture can pass every check.
+  const args = ['--device', `sim:rate=${SIM_RATE_HZ}${simExtra}`, '--listen', `127.0.0.1:${port}`,
                 '--state-dir', stateDir, ...extraArgs.map((a) => a.replace('{state}', stateDir))];
   const log = fs.openSync(path.join(outDir, `magcald-${name}${again ? '-again' : ''}.log`), 'w');
   const child = spawn(magcald, args, { stdio: ['ignore', log, log] });

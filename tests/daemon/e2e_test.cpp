@@ -27,7 +27,7 @@ using nlohmann::json;
 
 namespace {
 
-// A bridge: frames of the simulated sensor (thesis K_m, b_m; full sphere) into a pty master.
+// A bridge: frames of the simulated sensor (its default truth; full sphere) into a pty master.
 class Bridge {
  public:
   explicit Bridge(std::uint64_t seed = 1) : simulator_(options(seed)) {}
@@ -129,13 +129,13 @@ TEST(Daemon, CollectStopFitResultAndTheErrorPaths) {
   const auto fitted = daemon->post("/fit", R"({"model": "full", "form": "upper"})");
   ASSERT_EQ(fitted.status, 200) << fitted.body;
   const json result = fitted.json();
-  // The thesis's hard iron b_m = (-63.16, -209.61, -38.62) counts, recovered from 800 noisy
-  // frames, in uT (the frames' gain code 1: 1090 LSB/G, 1 G = 100 uT).
-  constexpr double kUtPerCount = 100.0 / 1090;
+  // The simulator's hard iron, recovered from 800 noisy frames, in uT (0.2 uT: ~2 counts at the
+  // frames' 1090 LSB/G).
+  const auto truth = magcal::sim::true_calibration({}, magcal::protocol::Chip::hmc5883l, 1,
+                                                   magcal::Unit::microtesla);
   EXPECT_EQ(result["units"], "uT");
-  EXPECT_NEAR(result["calibration"]["b"][0].get<double>(), -63.16 * kUtPerCount, 0.2);
-  EXPECT_NEAR(result["calibration"]["b"][1].get<double>(), -209.61 * kUtPerCount, 0.2);
-  EXPECT_NEAR(result["calibration"]["b"][2].get<double>(), -38.62 * kUtPerCount, 0.2);
+  for (std::size_t i = 0; i < 3; ++i)
+    EXPECT_NEAR(result["calibration"]["b"][i].get<double>(), truth.b[i], 0.2) << i;
   EXPECT_EQ(daemon->get("/result").json(), result);
   EXPECT_EQ(daemon->get("/sessions/" + id + "/result").json(), result);
   const auto c_export = daemon->get("/result?format=c");

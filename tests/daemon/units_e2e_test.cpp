@@ -18,27 +18,23 @@ using nlohmann::json;
 
 namespace {
 
-// HMC5883L sensitivities (datasheet, CRB gain table) of the two gain codes used.
-constexpr double kLsbPerGaussGain2 = 820;
-constexpr double kLsbPerGaussGain5 = 390;
-
-// A bridge whose simulated sensor sits in one physical field: the thesis's K_m and b_m are
-// counts at gain code 2, rescaled for another gain so counts = gauss * LSB/G, as a real chip.
-std::vector<std::uint8_t> frames(std::uint8_t gain_code, double lsb_per_gauss, int count,
-                                 std::uint64_t seed) {
+// A bridge whose simulated sensor sits in one physical field (the simulator's default truth, in
+// uT): at another gain the same field reads other counts, as a real chip's does.
+std::vector<std::uint8_t> frames(std::uint8_t gain_code, int count, std::uint64_t seed) {
   magcal::sim::SimOptions o;
   o.seed = seed;
   o.rate_hz = 0;
   o.gain_code = gain_code;
-  const double ratio = lsb_per_gauss / kLsbPerGaussGain2;
-  for (auto& row : o.truth.K)
-    for (double& k : row) k /= ratio;
-  for (double& b : o.truth.b) b *= ratio;
-  o.noise_counts *= ratio;
   magcal::sim::BridgeSimulator simulator(o);
   std::vector<std::uint8_t> bytes;
   for (int i = 0; i < count; ++i) simulator.next_frame(bytes);
   return bytes;
+}
+
+// The default HMC5883L's truth in uT (the same at every gain).
+magcal::sim::TrueCalibration truth_ut() {
+  return magcal::sim::true_calibration({}, magcal::protocol::Chip::hmc5883l, 1,
+                                       magcal::Unit::microtesla);
 }
 
 std::uint64_t session_samples(const DaemonProcess& daemon) {
@@ -63,9 +59,9 @@ std::unique_ptr<DaemonProcess> daemon_on(const std::string& device,
 // Collects 500 frames at gain 2 then 500 at gain 5 into one session and stops it.
 void collect_with_gain_change(DaemonProcess& daemon, PtyPair& pty) {
   ASSERT_EQ(daemon.post("/start").status, 201);
-  pty.write(frames(2, kLsbPerGaussGain2, 500, 3));
+  pty.write(frames(2, 500, 3));
   ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 500; }, 20s));
-  pty.write(frames(5, kLsbPerGaussGain5, 500, 4));
+  pty.write(frames(5, 500, 4));
   ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 1000; }, 20s));
   ASSERT_EQ(daemon.post("/stop").status, 200);
 }
@@ -81,16 +77,17 @@ TEST(DaemonUnits, AnswersInMicroteslaWithEachFrameConvertedByItsOwnGain) {
   EXPECT_EQ(result["units"], "uT");
   EXPECT_EQ(result["chip"], "hmc5883l");
   const double radius_ut = result["calibration"]["field_radius"].get<double>();
-  // The thesis sensor's 233-count field at 820 LSB/G: 28.4 uT, inside Earth's 22..67 uT.
+  // The simulator's field, inside Earth's 22..67 uT, from counts at two gains.
+  const auto truth = truth_ut();
   EXPECT_GT(radius_ut, 22);
   EXPECT_LT(radius_ut, 67);
-  EXPECT_NEAR(radius_ut, 28.4, 0.5);
-  // b_m = (-63.16, -209.61, -38.62) counts at 820 LSB/G, in uT.
-  EXPECT_NEAR(result["calibration"]["b"][0].get<double>(), -63.16 * 100 / 820, 0.3);
-  EXPECT_NEAR(result["calibration"]["b"][1].get<double>(), -209.61 * 100 / 820, 0.3);
+  EXPECT_NEAR(radius_ut, truth.field_radius, 0.01 * truth.field_radius);
+  // Its hard iron, in uT; 0.5 uT is ~5 counts at 820 LSB/G, 1 % of the field.
+  for (std::size_t i = 0; i < 3; ++i)
+    EXPECT_NEAR(result["calibration"]["b"][i].get<double>(), truth.b[i], 0.5) << i;
   // Counts of two gains mixed would not lie on one ellipsoid: the fit would be poor.
   EXPECT_EQ(result["quality"]["verdict"], "good") << result["quality"].dump();
-  EXPECT_LT(result["verification"]["radius_std"].get<double>(), 0.05);  // noise 1.5 %
+  EXPECT_LT(result["verification"]["radius_std"].get<double>(), 0.05);  // noise ~1 %
 
   const auto samples = daemon->get("/samples");
   EXPECT_EQ(samples.body.rfind("x_uT,y_uT,z_uT\n", 0), 0u) << samples.body.substr(0, 40);
@@ -134,17 +131,48 @@ TEST(DaemonUnits, CountsOnRequestAndThenNoAutopilotExport) {
   PtyPair pty;
   auto daemon = daemon_on(pty.slave_path(), {"--units", "counts"});
   ASSERT_EQ(daemon->post("/start").status, 201);
-  pty.write(frames(2, kLsbPerGaussGain2, 600, 5));
+  pty.write(frames(2, 600, 5));
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 20s));
   ASSERT_EQ(daemon->post("/stop").status, 200);
   const auto fitted = daemon->post("/fit");
   ASSERT_EQ(fitted.status, 200) << fitted.body;
   EXPECT_EQ(fitted.json()["units"], "counts");
-  EXPECT_NEAR(fitted.json()["calibration"]["b"][0].get<double>(), -63.16, 2.0);
+  // The hard iron in counts at gain 2, where 2 counts are 0.24 uT.
+  const auto truth =
+      magcal::sim::true_calibration({}, magcal::protocol::Chip::hmc5883l, 2, magcal::Unit::counts);
+  EXPECT_NEAR(fitted.json()["calibration"]["b"][0].get<double>(), truth.b[0], 2.0);
   const auto refused = daemon->get("/result?format=ardupilot");
   EXPECT_EQ(refused.status, 422) << refused.body;
   EXPECT_EQ(refused.json()["error"]["code"], "UNITS_NOT_PHYSICAL");
   EXPECT_EQ(daemon->get("/samples").body.rfind("x_counts,y_counts,z_counts\n", 0), 0u);
+}
+
+// The simulator inside the daemon at its default options (75 Hz, the chip's default gain code),
+// on either chip: the result is an Earth-like field in uT, the simulator's own.
+TEST(DaemonUnits, TheSimulatorAtItsDefaultsReadsAnEarthLikeFieldOnBothChips) {
+  for (const char* device : {"sim", "sim:chip=qmc5883l"}) {
+    SCOPED_TRACE(device);
+    DaemonConfig config;
+    config.args = {"--device", device};
+    DaemonProcess daemon(config);
+    daemon.start();
+    ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+    ASSERT_EQ(daemon.post("/start").status, 201);
+    ASSERT_TRUE(wait_until([&] { return session_samples(daemon) >= 600; }, 60s))
+        << daemon.log_text();
+    ASSERT_EQ(daemon.post("/stop").status, 200);
+    ASSERT_EQ(daemon.post("/fit").status, 200);
+    const json result = daemon.get("/result").json();
+    EXPECT_EQ(result["units"], "uT");
+    const double radius_ut = result["calibration"]["field_radius"].get<double>();
+    EXPECT_GT(radius_ut, 22) << result["calibration"].dump();  // Earth's field: 22..67 uT
+    EXPECT_LT(radius_ut, 67) << result["calibration"].dump();
+    const auto chip = std::string(device).find("qmc") != std::string::npos
+                          ? magcal::protocol::Chip::qmc5883l
+                          : magcal::protocol::Chip::hmc5883l;
+    const auto truth = magcal::sim::true_calibration({}, chip, 1, magcal::Unit::microtesla);
+    EXPECT_NEAR(radius_ut, truth.field_radius, 0.01 * truth.field_radius);
+  }
 }
 
 }  // namespace

@@ -42,14 +42,9 @@ Capture simulate(protocol::Chip chip, std::uint8_t gain_code) {
   options.rate_hz = 0;
   options.count = 600;
   options.seed = 7;
-  // The default truth is in counts (about 233 from the centre): 28 uT at HMC5883L gain 2
-  // (820 LSB/G), but 2 uT at QMC5883L's 12000 LSB/G, so scaled by 25 there (48 uT).
-  if (chip == protocol::Chip::qmc5883l) {
-    for (auto& row : options.truth.K)
-      for (double& k : row) k /= 25;
-    for (double& b : options.truth.b) b *= 25;
-    options.noise_counts = 40;
-  }
+  // The default truth is a 48 uT field on either chip. The QMC5883L's 12000 LSB/G makes its
+  // 3.6-count noise tiny; 40 counts (0.33 uT) is about the HMC5883L's share at gain 2.
+  if (chip == protocol::Chip::qmc5883l) options.noise_counts = 40;
   sim::BridgeSimulator simulator(options);
   std::vector<std::uint8_t> bytes;
   for (int i = 0; i < 600; ++i) simulator.next_frame(bytes);

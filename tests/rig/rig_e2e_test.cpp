@@ -24,7 +24,7 @@ using nlohmann::json;
 
 namespace {
 
-// Healthy: a full-sphere rotation with the simulator's 3.6-count noise gives radius_std ~0.015,
+// Healthy: a full-sphere rotation with the simulator's 3.6-count noise gives radius_std < 0.015,
 // |center| < 0.01 and coverage > 0.8 (measured; see fit/README.md for the accuracy figures).
 constexpr const char* kRigLimits =
     "[acceptance]\n"
@@ -168,8 +168,8 @@ TEST_F(Rig, ASmallCapFailsOnCoverageAndTheCheckIsNamed) {
 }
 
 TEST_F(Rig, StrongNoiseFailsOnTheSpreadAndTheCheckIsNamed) {
-  // 40 counts of noise on a ~245-count field: a spread of ~16 %.
-  auto daemon = rig_daemon("sim:rate=500,seed=5,noise=40", config());
+  // 85 counts of noise on the 523-count field (48 uT at 1090 LSB/G): a spread of ~16 %.
+  auto daemon = rig_daemon("sim:rate=500,seed=5,noise=85", config());
   collect(*daemon, 2000);
   const auto fitted = daemon->post("/fit");
   ASSERT_EQ(fitted.status, 200) << fitted.body;
@@ -209,11 +209,10 @@ TEST_F(Rig, VerifyPassesWithTheUnitsOwnCalibrationAndFailsWithAnotherUnits) {
     EXPECT_EQ(daemon->post("/verify", R"({"calibration": "nope"})").status, 404);
     EXPECT_EQ(daemon->post("/verify", R"({"calibration": "latest", "extra": 1})").status, 400);
   }
-  // Another unit: its hard iron is 60 counts away on x (thesis K_m and b_m otherwise).
+  // Another unit: its hard iron is 12.3 uT (a quarter of the field) away on x, the simulator's
+  // default otherwise.
   const fs::path truth = dir_.path() / "other-unit.json";
-  write_file(truth,
-             R"({"K": [[4.08e-3, 2.54e-5, 5.36e-4], [0, 4.04e-3, -1.13e-4], [0, 0, 4.77e-3]],)"
-             R"( "b": [-3.16, -209.61, -38.62]})");
+  write_file(truth, R"({"hard_iron_ut": [-0.7, -43.1, -7.9]})");
   auto daemon = rig_daemon("sim:rate=500,seed=7,truth=" + truth.string(), config(), state);
   collect(*daemon, 2000);
   const auto v = daemon->post("/verify", R"({"calibration": ")" + calibrated + R"("})");
@@ -243,12 +242,10 @@ TEST_F(Rig, MagcalFitAcceptExitsZeroOnPassThreeOnFailTwoOnABadLimit) {
 }
 
 TEST_F(Rig, MagcalVerifyAppliesAStoredCalibrationToASecondRotation) {
-  // Two rotations of one simulated unit, and a third of another (hard iron 60 counts off).
+  // Two rotations of one simulated unit, and a third of another (hard iron 12.3 uT off on x).
   const fs::path first = dir_.path() / "first.txt", second = dir_.path() / "second.txt",
                  other = dir_.path() / "other.txt", truth = dir_.path() / "other.json";
-  write_file(truth,
-             R"({"K": [[4.08e-3, 2.54e-5, 5.36e-4], [0, 4.04e-3, -1.13e-4], [0, 0, 4.77e-3]],)"
-             R"( "b": [-3.16, -209.61, -38.62]})");
+  write_file(truth, R"({"hard_iron_ut": [-0.7, -43.1, -7.9]})");
   for (const auto& [path, extra] :
        {std::pair{first, std::string("--seed=11")}, std::pair{second, std::string("--seed=12")},
         std::pair{other, "--truth=" + truth.string()}}) {

@@ -35,10 +35,9 @@ constexpr const char* kRigLimits =
     "coverage_min = 0.6\n"
     "verdicts = good|marginal\n";
 
-// Another unit for the simulator: the thesis's K_m with the hard iron 60 counts off on x.
-constexpr const char* kOtherUnit =
-    R"({"K": [[4.08e-3, 2.54e-5, 5.36e-4], [0, 4.04e-3, -1.13e-4], [0, 0, 4.77e-3]],)"
-    R"( "b": [-3.16, -209.61, -38.62]})";
+// Another unit for the simulator: its default soft iron with the hard iron 12.3 uT (a quarter of
+// the 48 uT field) off on x.
+constexpr const char* kOtherUnit = R"({"hard_iron_ut": [-0.7, -43.1, -7.9]})";
 
 std::string slurp(const fs::path& path) {
   std::ifstream in(path);
@@ -362,8 +361,9 @@ TEST_F(Fleet, FitWithAPriorKeepsTheEarlierShapeAndReportsAPriorThatNoLongerFits)
   const fs::path truth = dir_.path() / "soft.json";
   // The simulator's unit with 15 % more sensitivity along y and a 5 % shear (the change
   // fit_prior_test detects): a magnetised part moved next to the sensor.
-  write_file(truth, R"({"K": [[4.08e-3, 2.274e-4, 5.3035e-4], [0, 4.646e-3, -1.2995e-4],)"
-                    R"( [0, 0, 4.77e-3]], "b": [-63.16, -209.61, -38.62]})");
+  // (The default soft iron's inverse with row y times 1.15 and a shear of 0.05 x per y, inverted.)
+  write_file(truth, R"({"soft_iron": [[1.05, -0.0514, -0.1181], [0, 0.9221, 0.0251],)"
+                    R"( [0, 0, 0.8981]]})");
   {
     auto d = daemon("sim:rate=500,seed=48,cap=60,truth=" + truth.string());
     collect(*d, 3000);

@@ -1,4 +1,4 @@
-// verify_calibration against the simulator's truth (the thesis's K_m and b_m): the true
+// verify_calibration against the simulator's truth (the thesis's shape in a 48 uT field): the true
 // calibration applied to a second rotation lands on the unit sphere; a shifted one does not.
 #include <gtest/gtest.h>
 
@@ -15,6 +15,7 @@ struct Rotation {
   std::vector<Eigen::Vector3d> samples;
   Eigen::Matrix3d K;
   Eigen::Vector3d b;
+  double field_counts = 0;  // the true field's mean radius, counts
 };
 
 Rotation simulate(std::uint64_t seed, double noise_counts) {
@@ -23,10 +24,13 @@ Rotation simulate(std::uint64_t seed, double noise_counts) {
   options.noise_counts = noise_counts;
   magcal::sim::BridgeSimulator simulator(options);
   Rotation out;
+  const auto truth = magcal::sim::true_calibration(options.truth, options.chip, options.gain_code,
+                                                   magcal::Unit::counts);
   for (int r = 0; r < 3; ++r) {
-    out.b[r] = options.truth.b[r];
-    for (int c = 0; c < 3; ++c) out.K(r, c) = options.truth.K[r][c];
+    out.b[r] = truth.b[r];
+    for (int c = 0; c < 3; ++c) out.K(r, c) = truth.K[r][c];
   }
+  out.field_counts = truth.field_radius;
   std::vector<std::uint8_t> bytes;
   for (int i = 0; i < 3000; ++i) {
     const auto frame = simulator.next_frame(bytes);
@@ -42,7 +46,7 @@ TEST(VerifyCalibration, TheTrueCalibrationPutsASecondRotationOnTheUnitSphere) {
   const auto outcome = magcal::fit::verify_calibration(r.samples, r.K, r.b, 1.0);
   ASSERT_TRUE(outcome.ok()) << outcome.refusal->message;
   const auto& v = *outcome.result;
-  // Noise 3.6 counts against a field of ~1/4.08e-3 = 245 counts: ~1.5 % spread, so 5 % is a
+  // Noise 3.6 counts against a field of 48 uT = 523 counts: ~0.7 % spread, so 5 % is a
   // bound a true calibration never reaches and a wrong one (below) far exceeds.
   EXPECT_NEAR(v.sphere.radius, 1.0, 0.01);
   EXPECT_LT(v.sphere.center.norm(), 0.01);
@@ -55,10 +59,11 @@ TEST(VerifyCalibration, TheTrueCalibrationPutsASecondRotationOnTheUnitSphere) {
 
 TEST(VerifyCalibration, AShiftedOffsetShowsAsACenterOffTheOrigin) {
   const Rotation r = simulate(8, 3.6);
-  const Eigen::Vector3d wrong_b = r.b + Eigen::Vector3d(60, 0, 0);  // 60 counts ~ 0.24 field
+  const Eigen::Vector3d shift(0.24 * r.field_counts, 0, 0);  // a quarter of the field
+  const Eigen::Vector3d wrong_b = r.b + shift;
   const auto outcome = magcal::fit::verify_calibration(r.samples, r.K, wrong_b, 1.0);
   ASSERT_TRUE(outcome.ok());
-  EXPECT_NEAR(outcome.result->sphere.center.norm(), (r.K * Eigen::Vector3d(60, 0, 0)).norm(), 0.02);
+  EXPECT_NEAR(outcome.result->sphere.center.norm(), (r.K * shift).norm(), 0.02);
   EXPECT_GT(outcome.result->residuals.max_abs, 0.15);
 }
 

@@ -363,19 +363,42 @@ TEST_F(SimProcess, PtyAnswersCommandsAndAStuckAxisFailsTheSelfTest) {
   ::close(sim.stdout_pipe);
 }
 
-TEST_F(SimProcess, TruthFileSetsTheModel) {
+// At the default HMC5883L gain 1 (datasheet: 1090 LSB/G; 1 G = 100 uT) a field of F uT reads
+// F / 100 * 1090 counts, centred on the hard iron in counts.
+TEST_F(SimProcess, TruthFileAndFieldSetTheModelInMicrotesla) {
   {
     std::ofstream truth(path("truth.json"));
-    truth << R"({"K": [[0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.01]], "b": [100, -50, 25]})";
+    truth << R"({"field_ut": 50, "soft_iron": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],)"
+          << R"( "hard_iron_ut": [10, -5, 2.5]})";
   }
-  ASSERT_EQ(run({kSim, "--rate", "0", "--count", "500", "--noise", "0", "--truth",
-                 path("truth.json"), "--format", "ascii", "--output", path("capture.txt"),
-                 "--samples-out", path("sent.txt")}),
-            0);
-  for (const Sent& s : read_sent(path("sent.txt"))) {
-    const double dx = s.xyz[0] - 100, dy = s.xyz[1] + 50, dz = s.xyz[2] - 25;
-    // |K (m - b)| = 1 means a radius of 100 counts, give or take the rounding.
-    EXPECT_NEAR(std::sqrt(dx * dx + dy * dy + dz * dz), 100.0, 1.0);
+  for (const auto& [extra, field_ut] :
+       {std::pair{std::vector<std::string>{}, 50.0},
+        std::pair{std::vector<std::string>{"--field", "25"}, 25.0}}) {
+    SCOPED_TRACE(field_ut);
+    std::vector<std::string> argv = {kSim,
+                                     "--rate",
+                                     "0",
+                                     "--count",
+                                     "500",
+                                     "--noise",
+                                     "0",
+                                     "--truth",
+                                     path("truth.json"),
+                                     "--format",
+                                     "ascii",
+                                     "--output",
+                                     path("capture.txt"),
+                                     "--samples-out",
+                                     path("sent.txt")};
+    argv.insert(argv.end(), extra.begin(), extra.end());
+    ASSERT_EQ(run(argv), 0);
+    constexpr double kCountsPerUt = 1090.0 / 100;
+    for (const Sent& s : read_sent(path("sent.txt"))) {
+      const double dx = s.xyz[0] - 10 * kCountsPerUt, dy = s.xyz[1] + 5 * kCountsPerUt,
+                   dz = s.xyz[2] - 2.5 * kCountsPerUt;
+      // Give or take the rounding to whole counts (<= 0.87).
+      EXPECT_NEAR(std::sqrt(dx * dx + dy * dy + dz * dz), field_ut * kCountsPerUt, 1.0);
+    }
   }
 }
 
@@ -386,6 +409,7 @@ TEST_F(SimProcess, CommandLineErrorsAreExitStatusTwoWithAMessage) {
       {{kSim, "--format", "auto"}, "--format"},
       {{kSim, "--truth", "/nonexistent/truth.json"}, "truth"},
       {{kSim, "--cap", "0"}, "cap"},
+      {{kSim, "--field", "0"}, "field"},
       {{kSim, "--bogus"}, "--bogus"},
       {{kMagcal, "decode"}, "no input"},
       {{kMagcal, "decode", "--format", "nmea", "x"}, "--format"},

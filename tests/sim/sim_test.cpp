@@ -36,8 +36,10 @@ std::vector<protocol::Sample> decode(const SimOptions& options, const SimRun& ru
   return out;
 }
 
-// C = K (m - b) for the default truth: the calibrated direction of a reading.
-std::array<double, 3> calibrated(const Truth& truth, const EmittedFrame& f) {
+// C = K (m - b) for the options' truth, in counts at their chip and gain: the calibrated direction
+// of a reading.
+std::array<double, 3> calibrated(const SimOptions& o, const EmittedFrame& f) {
+  const TrueCalibration truth = true_calibration(o.truth, o.chip, o.gain_code, Unit::counts);
   const double d[3] = {f.x - truth.b[0], f.y - truth.b[1], f.z - truth.b[2]};
   std::array<double, 3> c{};
   for (std::size_t r = 0; r < 3; ++r) {
@@ -69,9 +71,59 @@ TEST(BridgeSimulator, NoiselessReadingsCalibrateOntoTheUnitSphere) {
   o.noise_counts = 0;
   const SimRun run = simulate(o, 5000);
   for (const EmittedFrame& f : run.frames) {
-    // Rounding to whole counts moves a reading by <= 0.87 counts; |K| ~ 4.8e-3 per count.
-    EXPECT_NEAR(norm(calibrated(o.truth, f)), 1.0, 0.005);
+    // Rounding to whole counts moves a reading by <= 0.87 counts of a ~520-count field.
+    EXPECT_NEAR(norm(calibrated(o, f)), 1.0, 0.005);
   }
+}
+
+// The datasheets' sensitivities, written here rather than taken from protocol's table:
+// HMC5883L CRB gain 1 = 1090 LSB/G, gain 5 = 390 LSB/G; QMC5883L RNG 2 G = 12000 LSB/G,
+// 8 G = 3000 LSB/G. An isotropic device without hard iron reads |m| = field * LSB/G.
+TEST(BridgeSimulator, TheFieldIsPhysicalOnEveryChipAndGain) {
+  struct Case {
+    Chip chip;
+    std::uint8_t gain_code;
+    double lsb_per_gauss;
+  };
+  for (const Case& c : {Case{Chip::hmc5883l, 1, 1090}, Case{Chip::hmc5883l, 5, 390},
+                        Case{Chip::qmc5883l, 0, 12000}, Case{Chip::qmc5883l, 1, 3000}}) {
+    for (double field_ut : {48.0, 25.0, 65.0}) {
+      SCOPED_TRACE(std::string(protocol::to_string(c.chip)) + " gain " +
+                   std::to_string(c.gain_code) + " " + std::to_string(field_ut) + " uT");
+      SimOptions o = parse_sim_spec("noise=0,field=" + std::to_string(field_ut));
+      o.chip = c.chip;
+      o.gain_code = c.gain_code;
+      o.truth.soft_iron[0][1] = o.truth.soft_iron[0][2] = o.truth.soft_iron[1][2] = 0;
+      o.truth.soft_iron[0][0] = o.truth.soft_iron[1][1] = o.truth.soft_iron[2][2] = 1;
+      for (double& h : o.truth.hard_iron_ut) h = 0;
+      const double expected_counts = field_ut / 100 * c.lsb_per_gauss;  // 1 G = 100 uT
+      const SimRun run = simulate(o, 500);
+      for (const EmittedFrame& f : run.frames) {
+        EXPECT_NEAR(std::sqrt(f.x * f.x + f.y * f.y + f.z * f.z), expected_counts, 0.87);
+      }
+      const TrueCalibration truth = true_calibration(o.truth, o.chip, o.gain_code, Unit::counts);
+      EXPECT_NEAR(truth.field_radius, expected_counts, 1e-9 * expected_counts);
+      EXPECT_NEAR(true_calibration(o.truth, o.chip, o.gain_code, Unit::microtesla).field_radius,
+                  field_ut, 1e-12 * field_ut);
+    }
+  }
+}
+
+// The default device's ellipsoid is the thesis's shape in a 48 uT field: its mean semi-axis, the
+// fit's field_radius, is 48 uT on either chip, and its hard iron is the same field in uT.
+TEST(BridgeSimulator, TheDefaultTruthIsAnEarthLikeFieldOnBothChips) {
+  for (Chip chip : {Chip::hmc5883l, Chip::qmc5883l}) {
+    SimOptions o;
+    o.chip = chip;
+    o.gain_code = chip == Chip::hmc5883l ? 1 : 0;  // each chip's power-on gain
+    const TrueCalibration in_ut = true_calibration(o.truth, chip, o.gain_code, Unit::microtesla);
+    EXPECT_NEAR(in_ut.field_radius, 48, 0.01);
+    EXPECT_EQ(in_ut.b[1], o.truth.hard_iron_ut[1]);
+    const TrueCalibration in_gauss = true_calibration(o.truth, chip, o.gain_code, Unit::gauss);
+    EXPECT_NEAR(in_gauss.field_radius, 0.48, 1e-4);
+  }
+  EXPECT_THROW(true_calibration(Truth{}, Chip::qmc5883l, 2, Unit::counts), std::invalid_argument);
+  EXPECT_THROW(true_calibration(Truth{}, Chip::hmc5883l, 1, Unit::unknown), std::invalid_argument);
 }
 
 TEST(BridgeSimulator, FullSphereIsCoveredAndTheTurnIsSmooth) {
@@ -83,14 +135,14 @@ TEST(BridgeSimulator, FullSphereIsCoveredAndTheTurnIsSmooth) {
   for (const auto& pole : poles) {
     double closest = 180;
     for (const EmittedFrame& f : run.frames) {
-      closest = std::min(closest, angle_deg(calibrated(o.truth, f), pole));
+      closest = std::min(closest, angle_deg(calibrated(o, f), pole));
     }
     EXPECT_LT(closest, 15.0);
   }
   // A hand turns smoothly: the mean step is near the configured 3 degrees per frame.
   double total = 0;
   for (std::size_t i = 1; i < run.frames.size(); ++i) {
-    total += angle_deg(calibrated(o.truth, run.frames[i]), calibrated(o.truth, run.frames[i - 1]));
+    total += angle_deg(calibrated(o, run.frames[i]), calibrated(o, run.frames[i - 1]));
   }
   const double mean_step = total / static_cast<double>(run.frames.size() - 1);
   EXPECT_GT(mean_step, 1.0);
@@ -103,7 +155,7 @@ TEST(BridgeSimulator, CapKeepsDirectionsNearItsAxis) {
   const std::array<double, 3> axis = {1, 1, 0};
   double widest = 0;
   for (const EmittedFrame& f : run.frames) {
-    const double a = angle_deg(calibrated(o.truth, f), axis);
+    const double a = angle_deg(calibrated(o, f), axis);
     widest = std::max(widest, a);
     EXPECT_LE(a, 30.0 + 0.5);  // + rounding to whole counts
   }
@@ -218,16 +270,38 @@ TEST(SimSpec, BadKeysAndValuesAreClearErrors) {
 }
 
 TEST(SimSpec, TruthJson) {
-  const Truth t =
-      parse_truth_json(R"({"K": [[0.01, 0, 0], [0, 0.02, 0], [0, 0, 0.03]], "b": [1, 2, 3]})");
-  EXPECT_EQ(t.K[1][1], 0.02);
-  EXPECT_EQ(t.b[2], 3);
+  const Truth t = parse_truth_json(
+      R"({"field_ut": 30, "soft_iron": [[1, 0, 0], [0, 2, 0], [0, 0, 3]], "hard_iron_ut": [1, 2, 3]})");
+  EXPECT_EQ(t.field_ut, 30);
+  EXPECT_EQ(t.soft_iron[1][1], 2);
+  EXPECT_EQ(t.hard_iron_ut[2], 3);
+  // A key left out keeps the default.
+  const Truth only_field = parse_truth_json(R"({"field_ut": 60})");
+  EXPECT_EQ(only_field.hard_iron_ut[1], Truth{}.hard_iron_ut[1]);
+  EXPECT_EQ(only_field.soft_iron[0][2], Truth{}.soft_iron[0][2]);
   for (const char* bad :
-       {R"({"K": [[1,0,0],[0,1,0],[0,0,0]], "b": [0,0,0]})",  // singular
-        R"({"K": [[1,0,0],[0,1,0]], "b": [0,0,0]})", R"({"K": [[1,0,0],[0,1,0],[0,0,1]]})",
-        R"({"K": [[1,0,0],[0,"x",0],[0,0,1]], "b": [0,0,0]})", "not json", "[]"}) {
+       {R"({"soft_iron": [[1,0,0],[0,1,0],[0,0,0]]})",  // singular
+        R"({"soft_iron": [[1,0,0],[0,1,0]]})", R"({"hard_iron_ut": [0,0]})",
+        R"({"soft_iron": [[1,0,0],[0,"x",0],[0,0,1]]})", R"({"field_ut": 0})",
+        R"({"field_ut": -48})", R"({"field_ut": "48"})",
+        // The old form in counts: a different field on every chip and gain.
+        R"({"K": [[0.01, 0, 0], [0, 0.02, 0], [0, 0, 0.03]], "b": [1, 2, 3]})", "not json", "[]"}) {
     SCOPED_TRACE(bad);
     EXPECT_THROW(parse_truth_json(bad), std::invalid_argument);
+  }
+}
+
+TEST(SimSpec, FieldOptionSetsTheFieldStrength) {
+  EXPECT_EQ(parse_sim_spec("field=25.5").truth.field_ut, 25.5);
+  EXPECT_EQ(parse_sim_spec("sim").truth.field_ut, 48);
+  for (const char* bad : {"field=0", "field=-3", "field=x", "field=inf"}) {
+    SCOPED_TRACE(bad);
+    try {
+      parse_sim_spec(bad);
+      ADD_FAILURE() << "accepted";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("field"), std::string::npos) << e.what();
+    }
   }
 }
 

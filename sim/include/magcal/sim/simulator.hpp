@@ -12,14 +12,36 @@
 
 #include "magcal/protocol/command.hpp"
 #include "magcal/protocol/decoder.hpp"
+#include "magcal/units.hpp"
 
 namespace magcal::sim {
 
+// The device's magnetic truth in physical units. The chip reads m = S (field_ut u) + hard_iron_ut
+// in uT for a unit field direction u in device axes, plus noise, converted to counts by its
+// datasheet sensitivity at the current gain (protocol::lsb_per_gauss; 1 G = 100 uT). So the same
+// truth reads the same field on either chip and at every gain, as a real sensor does.
 struct Truth {
-  // Raw reading m = K^-1 * u + b + noise for a unit direction u (thesis K_m and b_m by default).
-  double K[3][3] = {{4.08e-3, 2.54e-5, 5.36e-4}, {0, 4.04e-3, -1.13e-4}, {0, 0, 4.77e-3}};
-  double b[3] = {-63.16, -209.61, -38.62};
+  // |B| of the field the device is turned in, uT. 48 uT: a mid-latitude Earth field (Earth's is
+  // 22-67 uT; the WMM gives about 48 uT in central Europe).
+  double field_ut = 48;
+  // Soft iron S (dimensionless). Default: the thesis sensor's ellipsoid shape, its K_m^-1 scaled
+  // to det S = 1, so the ellipsoid's mean semi-axis (the fit's field_radius) is field_ut.
+  double soft_iron[3][3] = {{1.0500, -0.0066, -0.1181}, {0, 1.0604, 0.0251}, {0, 0, 0.8981}};
+  // Hard iron, uT. Default: the thesis's b_m in the same scale (b_m / 233.4 counts * 48 uT), so
+  // the default device is the thesis's ellipsoid in an Earth-like field.
+  double hard_iron_ut[3] = {-13.0, -43.1, -7.9};
 };
+
+// The calibration that undoes a truth, in magcal's model C = K (m - b): for a noiseless reading m
+// in `units`, C is the field's unit direction u. field_radius is the ellipsoid's mean semi-axis
+// in `units` (what a fit's field_radius estimates). Counts are at `chip` and `gain_code`.
+struct TrueCalibration {
+  double K[3][3] = {};
+  double b[3] = {};
+  double field_radius = 0;
+};
+TrueCalibration true_calibration(const Truth& truth, protocol::Chip chip, std::uint8_t gain_code,
+                                 Unit units);
 
 struct Faults {
   double corrupt = 0;   // probability a frame has a corrupted byte
@@ -34,7 +56,7 @@ struct SimOptions {
   double rate_hz = 75;                 // HMC5883L default output rate; 0 = as fast as possible
   std::optional<std::uint64_t> count;  // frames to emit; nullopt = forever
   std::uint64_t seed = 1;
-  double noise_counts = 3.6;  // Gaussian sensor noise sigma, counts
+  double noise_counts = 3.6;  // Gaussian sensor noise sigma, counts (the ADC's, whatever the field)
   Truth truth;
   double cap_deg = 180;  // half-angle of the cap of directions visited; 180 = full sphere
   double cap_axis[3] = {0, 0, 1};
@@ -53,8 +75,9 @@ inline constexpr int kStuckCounts = 17;
 // Throws std::invalid_argument on a bad key or a probability outside [0, 1].
 Faults parse_faults(const std::string& spec);
 
-// Parses {"K": [[k00,k01,k02],[k10,k11,k12],[k20,k21,k22]], "b": [b0,b1,b2]} (b in counts).
-// Throws std::invalid_argument when malformed, non-finite or K is singular.
+// Parses {"field_ut": F, "soft_iron": [[s00,s01,s02],[s10,s11,s12],[s20,s21,s22]],
+// "hard_iron_ut": [h0,h1,h2]}; a key left out keeps Truth's default.
+// Throws std::invalid_argument when malformed, non-finite, field_ut <= 0 or S is singular.
 Truth parse_truth_json(const std::string& json_text);
 Truth load_truth_file(const std::string& path);  // reads the file, then parse_truth_json
 
@@ -63,11 +86,12 @@ Truth load_truth_file(const std::string& path);  // reads the file, then parse_t
 void validate(const SimOptions& options);
 
 // Parses the daemon's `--device sim:key=value,...` spec (the keys are magcal-sim's long options:
-// rate, count, seed, noise, format, chip, cap, corrupt, garbage, drop, overflow, truth).
-// Also: cap-axis=X:Y:Z, gain=CODE, turn=DEG, stuck=x|y|z. "truth=PATH" loads a JSON file
-// (load_truth_file). An empty spec (or "sim") gives the defaults; a leading "sim:" is skipped.
-// Example: "rate=160,noise=2,cap=60,cap-axis=0:0:1,corrupt=0.05,garbage=0.01,format=binary".
-// Throws std::invalid_argument with a clear message on a bad key or value.
+// rate, count, seed, noise, format, chip, cap, corrupt, garbage, drop, overflow, truth, field).
+// Also: cap-axis=X:Y:Z, gain=CODE, turn=DEG, stuck=x|y|z, field=UT (Truth::field_ut). "truth=PATH"
+// loads a JSON file (load_truth_file). An empty spec (or "sim") gives the defaults; a leading
+// "sim:" is skipped. Example:
+// "rate=160,noise=2,cap=60,cap-axis=0:0:1,corrupt=0.05,garbage=0.01,format=binary". Throws
+// std::invalid_argument with a clear message on a bad key or value.
 SimOptions parse_sim_spec(const std::string& spec);
 
 // What one emitted frame carried.
