@@ -83,6 +83,9 @@ nlohmann::json LiveFit::fit_once() {
     return live;
   }
   const fit::FitResult& r = *outcome.result;
+  // The session counts coverage as this fit does from now on (fit::coverage_region).
+  store_.adopt_live_coverage(snapshot->session_id, r.coverage.hit, r.K, r.b,
+                             snapshot->samples.size());
   // The result JSON's writer checks every number (never a NaN out); take its parts from it.
   report::ResultContext context;
   context.units = options.units;

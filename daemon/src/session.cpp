@@ -67,7 +67,7 @@ void Session::refresh_coverage() {
   // Refit the center when the sample count grew by 10 % (at least 50): early on that is often,
   // later rarely, and a session of an hour costs a handful of fits per minute.
   const std::size_t refit_step = std::max<std::size_t>(50, center_fitted_for / 10);
-  if (!center || count >= center_fitted_for + refit_step) {
+  if (!coverage_from_fit && (!center || count >= center_fitted_for + refit_step)) {
     center_fitted_for = count;
     const std::size_t stride = std::max<std::size_t>(1, count / kCenterFitSamples);
     std::vector<Eigen::Vector3d> subset;
@@ -86,9 +86,7 @@ void Session::refresh_coverage() {
   }
   if (!center) return;
   for (; classified < count; ++classified) {
-    const Eigen::Vector3d direction = samples[classified] - *center;
-    if (direction.squaredNorm() == 0) continue;
-    const int region = fit::region_of_direction(direction);
+    const int region = fit::coverage_region(samples[classified], coverage_K, *center);
     if (region < 0 || region >= static_cast<int>(hit.size())) continue;
     const auto index = static_cast<std::size_t>(region);
     if (!hit[index]) {
@@ -96,6 +94,70 @@ void Session::refresh_coverage() {
       ++regions_hit;
     }
   }
+}
+
+void Session::adopt_fit_coverage(const std::vector<bool>& fit_hit, const Eigen::Matrix3d& K,
+                                 const Eigen::Vector3d& b, std::size_t samples_fitted) {
+  if (fit_hit.size() != hit.size() || !K.allFinite() || !b.allFinite()) return;
+  hit = fit_hit;
+  regions_hit = static_cast<int>(std::count(hit.begin(), hit.end(), true));
+  coverage_K = K;
+  center = b;
+  coverage_from_fit = true;
+  classified = std::min(samples_fitted, samples.size());
+  refresh_coverage();  // the samples that came after the fit's snapshot
+}
+
+bool Session::adopt_result_coverage(const json& fitted) {
+  if (!fitted.is_object() || !fitted.contains("coverage") || !fitted["coverage"].is_object())
+    return false;
+  const json& coverage = fitted["coverage"];
+  if (!coverage.contains("hit") || !coverage["hit"].is_string()) return false;
+  const std::string text = coverage["hit"].get<std::string>();
+  if (text.size() != hit.size() || text.find_first_not_of("01") != std::string::npos) return false;
+  std::vector<bool> result_hit(hit.size());
+  for (std::size_t i = 0; i < text.size(); ++i) result_hit[i] = text[i] == '1';
+  // Its K and b classify later samples (a fit while collecting) only when they are in the
+  // samples' unit; otherwise the calibration the session had stays.
+  Eigen::Matrix3d K = coverage_K;
+  Eigen::Vector3d b = center.value_or(Eigen::Vector3d::Zero());
+  bool calibrated = coverage_from_fit;
+  const json* calibration = fitted.contains("calibration") ? &fitted["calibration"] : nullptr;
+  if (calibration != nullptr && fitted.contains("units") && fitted["units"] == units &&
+      calibration->is_object() && calibration->contains("K") && calibration->contains("b")) {
+    try {
+      Eigen::Matrix3d result_K;
+      Eigen::Vector3d result_b;
+      for (int r = 0; r < 3; ++r) {
+        result_b(r) = (*calibration)["b"].at(static_cast<std::size_t>(r)).get<double>();
+        for (int c = 0; c < 3; ++c)
+          result_K(r, c) = (*calibration)["K"]
+                               .at(static_cast<std::size_t>(r))
+                               .at(static_cast<std::size_t>(c))
+                               .get<double>();
+      }
+      if (result_K.allFinite() && result_b.allFinite()) {
+        K = result_K;
+        b = result_b;
+        calibrated = true;
+      }
+    } catch (const json::exception&) {
+      // Not three rows of three numbers: keep the calibration the session had.
+    }
+  }
+  hit = std::move(result_hit);
+  regions_hit = static_cast<int>(std::count(hit.begin(), hit.end(), true));
+  coverage_K = K;
+  if (calibrated || center) center = b;
+  coverage_from_fit = calibrated;
+  // The result counted samples[0, total); later ones (a fit while collecting) are classified.
+  std::size_t counted = samples.size();
+  if (fitted.contains("samples") && fitted["samples"].is_object() &&
+      fitted["samples"].contains("total") && fitted["samples"]["total"].is_number_unsigned())
+    counted = std::min<std::size_t>(counted, fitted["samples"]["total"].get<std::size_t>());
+  classified = counted;
+  if (coverage_from_fit) refresh_coverage();
+  return true;
 }
 
 json Session::to_json() const {

@@ -49,8 +49,18 @@ class Session {
   std::optional<std::string> tick(Clock::time_point now);
   // Collecting → stopped with `reason`; the final rate and coverage.
   void stop(const std::string& reason, SystemClock::time_point when, Clock::time_point now);
-  // Classifies new samples by region around the current center estimate (refitted as it grows).
+  // Classifies new samples by region (fit::coverage_region) under the coverage calibration: the
+  // session's latest fit once there is one, else K = I around a sphere fit's centre (refitted as
+  // the session grows).
   void refresh_coverage();
+  // A fit of samples[0, samples_fitted) under K and b (in the samples' units): its coverage (of
+  // its inliers) becomes the session's, and later samples are classified under K and b.
+  void adopt_fit_coverage(const std::vector<bool>& fit_hit, const Eigen::Matrix3d& K,
+                          const Eigen::Vector3d& b, std::size_t samples_fitted);
+  // A stored result (result JSON) of this session: its coverage becomes the session's, and its
+  // K and b the coverage calibration when the result is in the samples' units. False when the
+  // result carries no usable coverage (the session's is kept).
+  bool adopt_result_coverage(const nlohmann::json& fitted);
   double coverage_fraction() const;
   // The session object of the API (web/API.md) and of session.json.
   nlohmann::json to_json() const;
@@ -76,8 +86,10 @@ class Session {
   double rate_hz = 0;
   std::deque<std::pair<Clock::time_point, std::uint64_t>> rate_window;
 
-  // Live coverage: directions of (m - center) of every sample, by region.
-  std::optional<Eigen::Vector3d> center;
+  // Live coverage: regions of coverage_K (m - center) of every sample (fit::coverage_region).
+  std::optional<Eigen::Vector3d> center;  // b of the coverage calibration
+  Eigen::Matrix3d coverage_K = Eigen::Matrix3d::Identity();
+  bool coverage_from_fit = false;  // center and coverage_K are a fit's (no sphere refits)
   std::vector<bool> hit;
   int regions_hit = 0;
   std::size_t classified = 0;         // samples[0, classified) are in `hit`

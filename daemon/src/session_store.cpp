@@ -385,11 +385,22 @@ std::uint64_t SessionStore::store_result_locked(const std::string& session_id, c
   s->result_seq = seq;
   s->fitted_at = utc_iso8601(SystemClock::now());
   latest_ = LatestResult{s->id, s->fitted_at, verdict, seq, result};
+  s->adopt_result_coverage(result);  // the history says what the result says
   const json session_file = {
       {"result_seq", seq}, {"fitted_at", s->fitted_at}, {"verdict", verdict}, {"result", result}};
   unsaved_results_[s->id] = session_file;  // until sync() has written it
   changed_locked(*s);                      // has_result
   return seq;
+}
+
+void SessionStore::adopt_live_coverage(const std::string& session_id,
+                                       const std::vector<bool>& fit_hit, const Eigen::Matrix3d& K,
+                                       const Eigen::Vector3d& b, std::size_t samples_fitted) {
+  std::lock_guard lock(mutex_);
+  Stored* s = find_locked(session_id);
+  if (s == nullptr || !s->collecting) return;
+  s->adopt_fit_coverage(fit_hit, K, b, samples_fitted);
+  changed_locked(*s);
 }
 
 bool SessionStore::store_verification(const std::string& session_id, const json& verification) {

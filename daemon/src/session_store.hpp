@@ -126,6 +126,13 @@ class SessionStore {
   std::uint64_t store_result(const std::string& session_id, const nlohmann::json& result,
                              const std::string& verdict);
 
+  // The live fit's coverage and calibration for `session_id` (Session::adopt_fit_coverage), so
+  // /status, auto-stop and the history count coverage as the fit does. Ignored when the session
+  // is gone or no longer collecting (a stored result then has the last word).
+  void adopt_live_coverage(const std::string& session_id, const std::vector<bool>& fit_hit,
+                           const Eigen::Matrix3d& K, const Eigen::Vector3d& b,
+                           std::size_t samples_fitted);
+
   // Writes `session_id`'s latest verification (sessions/<id>/verification.json, replaced
   // atomically). False when the session is gone or the write failed (logged, in /status storage).
   bool store_verification(const std::string& session_id, const nlohmann::json& verification);

@@ -240,8 +240,8 @@ void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) con
                 " was collecting when the daemon stopped; recovered as "
                 "stopped (daemon_restart) with " +
                 std::to_string(s.sample_count) + " samples");
-  } else {
-    s.refresh_coverage();
+  } else if (!s.result || !s.adopt_result_coverage(*s.result)) {
+    s.refresh_coverage();  // a fitted session keeps its result's coverage (saved with it)
   }
   if (!newest) s.samples.clear();
 }

@@ -90,7 +90,7 @@ Coverage coverage_of(const std::vector<Eigen::Vector3d>& samples, const std::vec
   coverage.hit.assign(static_cast<std::size_t>(kCoverageRegions), false);
   for (std::size_t i = 0; i < samples.size(); ++i) {
     if (selected != nullptr && !(*selected)[i]) continue;
-    const int region = region_of_direction(K * (samples[i] - center));
+    const int region = coverage_region(samples[i], K, center);
     if (region >= 0) coverage.hit[static_cast<std::size_t>(region)] = true;
   }
   coverage.regions_hit =
@@ -119,6 +119,11 @@ int region_of_direction(const Eigen::Vector3d& direction) {
       std::floor((longitude + std::numbers::pi) / (2 * std::numbers::pi) * kCoverageSectors));
   sector = std::clamp(sector, 0, kCoverageSectors - 1);
   return band * kCoverageSectors + sector;
+}
+
+int coverage_region(const Eigen::Vector3d& sample, const Eigen::Matrix3d& K,
+                    const Eigen::Vector3d& b) {
+  return region_of_direction(K * (sample - b));
 }
 
 Coverage compute_coverage(const std::vector<Eigen::Vector3d>& samples,

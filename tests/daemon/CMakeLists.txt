@@ -32,6 +32,12 @@ target_link_libraries(daemon_units_e2e_test PRIVATE magcal_test_support magcal_s
   GTest::gtest_main magcal_warnings util)
 gtest_discover_tests(daemon_units_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 
+# One coverage definition: /status, the live fit, the result and the history agree.
+add_executable(daemon_coverage_e2e_test coverage_e2e_test.cpp)
+target_link_libraries(daemon_coverage_e2e_test PRIVATE magcal_test_support magcal_sim
+  magcal_protocol GTest::gtest_main magcal_warnings util)
+gtest_discover_tests(daemon_coverage_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
+
 # The bridge's commands end to end: /device, /device/config, /selftest against the simulator
 # (--device sim) and against a test playing a bridge on a pty.
 add_executable(daemon_device_e2e_test device_e2e_test.cpp)

@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "log.hpp"
+#include "magcal/fit/fit.hpp"
 #include "options.hpp"
 #include "sample_chunks.hpp"
 #include "session.hpp"
@@ -510,6 +511,56 @@ TEST(SessionStore, ASessionWithoutMaxSamplesStopsAtTheDefaultLimit) {
   ASSERT_TRUE(store.start(larger));
   store.add_samples(ring(400), SessionStore::Clock::now());
   EXPECT_EQ(store.current_session_json()["state"], "collecting");
+}
+
+// Once a fit is adopted the session counts coverage as fit::compute_coverage does under that
+// fit's K and b (fit::coverage_region), for the samples after the fit too, and auto-stop follows.
+TEST(Session, CoverageAfterAFitIsTheFitsDefinitionAndDrivesAutoStop) {
+  const auto t0 = Session::Clock::now();
+  Session session;
+  session.collecting = true;
+  session.started_steady = t0;
+  session.auto_stop_coverage = 0.9;
+  const auto count = [](const Eigen::Vector3d&) {};
+  // An ellipsoid: the spiral stretched 2x along x, so raw directions around its centre and
+  // calibrated ones fall in different regions.
+  auto spiral = ring(2000);
+  for (auto& sample : spiral) sample.x = 2 * (sample.x + 60) - 60;
+  const auto slice = [&](std::size_t from, std::size_t to) {
+    return std::vector<magcal::protocol::Sample>(spiral.begin() + static_cast<long>(from),
+                                                 spiral.begin() + static_cast<long>(to));
+  };
+  EXPECT_FALSE(session.add(slice(0, 600), t0, count));
+  EXPECT_FALSE(session.tick(t0 + std::chrono::milliseconds(500)));
+  // The true calibration of the stretched spiral; the "fit" saw its first 600 samples, all
+  // inliers, so its coverage is compute_coverage's.
+  Eigen::Matrix3d K = Eigen::Vector3d(1.0 / 400, 1.0 / 200, 1.0 / 200).asDiagonal();
+  const Eigen::Vector3d b(-60, -200, -40);
+  std::vector<Eigen::Vector3d> all;
+  for (const auto& s : spiral) all.emplace_back(s.x, s.y, s.z);
+  const std::vector<Eigen::Vector3d> first(all.begin(), all.begin() + 600);
+  const auto fitted = magcal::fit::compute_coverage(first, b, K);
+  session.adopt_fit_coverage(fitted.hit, K, b, 600);
+  EXPECT_EQ(session.regions_hit, fitted.regions_hit);
+  EXPECT_LT(session.coverage_fraction(), 0.9);
+  // Later samples are classified under the fit's K and b: with all of them the session's
+  // coverage is compute_coverage's of all, and it stops on it.
+  EXPECT_FALSE(session.add(slice(600, 2000), t0 + std::chrono::milliseconds(600), count));
+  EXPECT_EQ(session.tick(t0 + std::chrono::milliseconds(1000)), "coverage");
+  const auto whole = magcal::fit::compute_coverage(all, b, K);
+  EXPECT_EQ(session.regions_hit, whole.regions_hit);
+  EXPECT_EQ(session.hit, whole.hit);
+  // A stored result's coverage then replaces the session's, bit for bit.
+  nlohmann::json result = {{"units", "uT"},
+                           {"coverage", {{"hit", std::string(100, '0')}}},
+                           {"samples", {{"total", 2000}}}};
+  result["coverage"]["hit"] = std::string(37, '1') + std::string(63, '0');
+  EXPECT_TRUE(session.adopt_result_coverage(result));
+  EXPECT_EQ(session.to_json()["coverage"]["hit"], result["coverage"]["hit"]);
+  EXPECT_EQ(session.to_json()["coverage"]["fraction"], 0.37);
+  EXPECT_FALSE(session.adopt_result_coverage({{"coverage", {{"hit", "01"}}}}));
+  EXPECT_FALSE(session.adopt_result_coverage(nlohmann::json::array()));
+  EXPECT_EQ(session.regions_hit, 37);
 }
 
 // The session's rules need no files: limits, coverage, rate and its JSON.

@@ -180,6 +180,15 @@ constexpr int kCoverageRegions = kCoverageBands * kCoverageSectors;
 // Direction need not be unit length; returns -1 for a zero or non-finite direction.
 int region_of_direction(const Eigen::Vector3d& direction);
 
+// Coverage, the one definition: the share of the kCoverageRegions regions hit by the calibrated
+// directions K (m - b) of the samples. A fit's result counts its inliers under its own K and b;
+// the daemon's live session coverage (/status, auto-stop, the session history) counts every
+// sample under the session's latest fit (live or final), and before the first fit under a sphere
+// fit's centre with K = I; a stored result's coverage replaces it. This is the region of one
+// sample m, -1 when K (m - b) is zero or not finite.
+int coverage_region(const Eigen::Vector3d& sample, const Eigen::Matrix3d& K,
+                    const Eigen::Vector3d& b);
+
 // Coverage of samples seen from `center`, after applying K (pass Identity when not known).
 Coverage compute_coverage(const std::vector<Eigen::Vector3d>& samples,
                           const Eigen::Vector3d& center,

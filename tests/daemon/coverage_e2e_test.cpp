@@ -1,0 +1,97 @@
+// One coverage definition in magcald: /status session.coverage (which auto-stop reads), the live
+// fit's, the result's and the session history's are the same regions for the same session, also
+// after a restart. The real daemon binary reads a real pty; the test plays the bridge.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+
+#include <string>
+#include <vector>
+
+#include "daemon_harness.hpp"
+#include "magcal/sim/simulator.hpp"
+
+using namespace std::chrono_literals;
+using magcal::testing::DaemonConfig;
+using magcal::testing::DaemonProcess;
+using magcal::testing::PtyPair;
+using magcal::testing::TempDir;
+using magcal::testing::wait_until;
+using nlohmann::json;
+
+namespace {
+
+// An 80-degree cap of the simulated device's default truth: half the sphere or so, where raw
+// directions around a sphere fit's centre and the calibrated ones disagree the most.
+std::vector<std::uint8_t> cap_frames(int count) {
+  magcal::sim::SimOptions o = magcal::sim::parse_sim_spec("rate=0,seed=21,cap=80");
+  magcal::sim::BridgeSimulator simulator(o);
+  std::vector<std::uint8_t> bytes;
+  for (int i = 0; i < count; ++i) simulator.next_frame(bytes);
+  return bytes;
+}
+
+std::unique_ptr<DaemonProcess> daemon_on(const std::string& device,
+                                         const std::filesystem::path& state) {
+  DaemonConfig config;
+  config.args = {"--device", device, "--format", "binary"};
+  config.state_dir = state;
+  auto daemon = std::make_unique<DaemonProcess>(config);
+  daemon->start();
+  EXPECT_TRUE(daemon->wait_healthy()) << daemon->log_text();
+  return daemon;
+}
+
+// The parts of a coverage object that say which regions were hit.
+json regions(const json& coverage) {
+  return {{"fraction", coverage.at("fraction")},
+          {"regions_hit", coverage.at("regions_hit")},
+          {"hit", coverage.at("hit")}};
+}
+
+}  // namespace
+
+TEST(Coverage, StatusLiveFitResultAndHistoryCountTheSameRegions) {
+  TempDir state("magcal-coverage");
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), state.path());
+  ASSERT_TRUE(wait_until([&] { return daemon->status()["device"]["connected"] == true; }, 10s));
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  constexpr int kFrames = 2000;
+  pty.write(cap_frames(kFrames));
+
+  // While collecting: once the live fit has seen every sample, /status's session coverage is
+  // the live fit's, in one reading of /status.
+  json status;
+  ASSERT_TRUE(wait_until(
+      [&] {
+        status = daemon->status();
+        return status["live_fit"].is_object() && status["live_fit"]["samples"] == kFrames;
+      },
+      60s))
+      << status.dump();
+  ASSERT_TRUE(status["live_fit"]["coverage"].is_object()) << status["live_fit"].dump();
+  EXPECT_EQ(regions(status["session"]["coverage"]), regions(status["live_fit"]["coverage"]));
+  const double fraction = status["live_fit"]["coverage"]["fraction"].get<double>();
+  EXPECT_GT(fraction, 0.2);  // a cap: some of the sphere, not all of it
+  EXPECT_LT(fraction, 0.9);
+
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const auto fitted = daemon->post("/fit");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  const json result = regions(fitted.json()["coverage"]);
+  EXPECT_EQ(regions(daemon->status()["session"]["coverage"]), result);
+  EXPECT_EQ(regions(daemon->get("/sessions/" + id).json()["coverage"]), result);
+  const json history = daemon->get("/sessions").json()["sessions"];
+  ASSERT_EQ(history.size(), 1u);
+  EXPECT_EQ(regions(history[0]["coverage"]), result);
+
+  // The history read back by a restarted daemon says the same.
+  daemon->send_signal(SIGTERM);
+  ASSERT_TRUE(daemon->wait_exit(20s).has_value());
+  daemon = daemon_on(pty.slave_path(), state.path());
+  EXPECT_EQ(regions(daemon->get("/sessions/" + id).json()["coverage"]), result);
+  EXPECT_EQ(regions(daemon->get("/sessions/" + id + "/result").json()["coverage"]), result);
+}
