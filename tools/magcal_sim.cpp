@@ -25,6 +25,7 @@
 #include <cstring>
 #include <ctime>
 #include <memory>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -71,6 +72,7 @@ std::uint64_t parse_count(const std::string& text) {
 struct SimCommand {
   magcal::sim::SimOptions sim;
   std::string output_path, samples_path, truth_path;
+  std::optional<double> field_ut;  // --field, over the truth file's
   bool use_pty = false;
   double linger_s = 10;
   bool help = false;
@@ -109,9 +111,12 @@ const std::vector<magcal::cli::Option<SimCommand>>& sim_options() {
       {{"seed", "N", "1", "random seed"}, [](O& o, V v) { o.sim.seed = parse_count(v); }},
       {{"noise", "SIGMA", "3.6", "Gaussian sensor noise, counts"},
        [](O& o, V v) { o.sim.noise_counts = parse_number(v); }},
-      {{"truth", "FILE.json", "thesis K_m, b_m",
-        "{\"K\": [[..],[..],[..]], \"b\": [..]}: the distortion the sensor sees"},
+      {{"truth", "FILE.json", "the thesis's shape",
+        "{\"field_ut\": F, \"soft_iron\": [[..],[..],[..]], \"hard_iron_ut\": [..]}: the "
+        "field and the distortion the sensor sees"},
        [](O& o, V v) { o.truth_path = v; }},
+      {{"field", "UT", "48, mid-latitude", "the field's strength, uT (over --truth's)"},
+       [](O& o, V v) { o.field_ut = parse_number(v); }},
       {{"cap", "DEG", "180 = all", "directions within DEG of --cap-axis"},
        [](O& o, V v) { o.sim.cap_deg = parse_number(v); }},
       {{"cap-axis", "X,Y,Z", "0,0,1", "axis of the cap"},
@@ -259,12 +264,14 @@ int main(int argc, char** argv) {
   const std::string& truth_path = given.truth_path;
   const bool use_pty = given.use_pty;
   const double linger_s = given.linger_s;
+  const std::optional<double>& field_ut = given.field_ut;
   if (use_pty && !output_path.empty()) usage_error("--pty and --output exclude each other");
   if (!(linger_s >= 0)) usage_error("--linger must be >= 0");
 
   std::unique_ptr<sim::BridgeSimulator> simulator;
   try {
     if (!truth_path.empty()) options.truth = sim::load_truth_file(truth_path);
+    if (field_ut) options.truth.field_ut = *field_ut;
     simulator = std::make_unique<sim::BridgeSimulator>(options);
   } catch (const std::invalid_argument& e) {
     usage_error(e.what());
