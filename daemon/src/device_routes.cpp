@@ -51,6 +51,22 @@ Reply nak_reply(const protocol::Ack& ack) {
   }
 }
 
+// What the chip can be set to, for a client's controls: the rates and range codes that
+// protocol's tables (command.h) accept, so no second list of them exists.
+json supported_json(protocol::Chip chip) {
+  const std::uint8_t id = protocol::chip_id(chip);
+  json rates = json::array();
+  for (unsigned rate_hz = 1; rate_hz <= 255; ++rate_hz)
+    if (magcal_rate_supported(id, rate_hz)) rates.push_back(rate_hz);
+  json ranges = json::array();
+  for (unsigned code = 0; code <= 255; ++code) {
+    if (!magcal_gain_supported(id, code)) continue;
+    const auto range = protocol::range_gauss(chip, code);
+    ranges.push_back({{"range", code}, {"range_ga", range ? json(*range) : json(nullptr)}});
+  }
+  return {{"rates_hz", std::move(rates)}, {"ranges", std::move(ranges)}};
+}
+
 }  // namespace
 
 DeviceRoutes::DeviceRoutes(DeviceReader& device, SessionStore& store)
@@ -127,6 +143,7 @@ Reply DeviceRoutes::device() {
   if (!id) return error_reply(502, "BRIDGE_ERROR", "the bridge's identify answer is malformed");
   json out = device_json(*id);
   out["round_trip_ms"] = std::round(result.round_trip_ms * 100) / 100;
+  out["supported"] = id->chip ? supported_json(*id->chip) : json(nullptr);
   json changes = json::array();
   for (const GainChange& change : device_.gain_changes())
     changes.push_back({{"at", change.at_utc},

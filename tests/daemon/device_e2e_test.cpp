@@ -55,6 +55,11 @@ TEST(DeviceApi, TheSimulatorIdentifiesAndChangesRateBetweenSessions) {
   EXPECT_EQ(device["range"], 1);
   EXPECT_EQ(device["range_ga"], 1.3);
   EXPECT_EQ(device["lsb_per_gauss"], 1090);
+  // The values a client may offer: the datasheet's rates and the eight CRB gain codes.
+  EXPECT_EQ(device["supported"]["rates_hz"], json::parse("[15, 30, 75, 160]"));
+  ASSERT_EQ(device["supported"]["ranges"].size(), 8u);
+  EXPECT_EQ(device["supported"]["ranges"][5]["range"], 5);
+  EXPECT_EQ(device["supported"]["ranges"][5]["range_ga"], 4.7);
   std::printf("e2e identify round trip through magcald and the sim's pty: %.2f ms\n",
               device["round_trip_ms"].get<double>());
 
@@ -134,6 +139,12 @@ TEST(DeviceApi, Qmc5883lSelfTestIsNotSupported) {
   const auto reply = daemon->post("/selftest");
   EXPECT_EQ(reply.status, 501) << reply.body;
   EXPECT_EQ(reply.json()["error"]["code"], "NOT_SUPPORTED");
+  // Its own values: control register 1's four ODRs and two RNG codes (datasheet: 2 G, 8 G).
+  const auto device = daemon->get("/device");
+  ASSERT_EQ(device.status, 200) << device.body;
+  EXPECT_EQ(device.json()["supported"]["rates_hz"], json::parse("[10, 50, 100, 200]"));
+  EXPECT_EQ(device.json()["supported"]["ranges"],
+            json::parse(R"([{"range": 0, "range_ga": 2.0}, {"range": 1, "range_ga": 8.0}])"));
 }
 
 // A bridge played by the test on a pty: it answers identify (and only that), so the self-test
