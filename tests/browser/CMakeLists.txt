@@ -3,7 +3,7 @@
 # with MAGCAL_WITH_BROWSER=1); playwright-core comes from npm via the committed lock file.
 # Screenshots land in <build>/tests/browser/artifacts/.
 add_test(NAME browser_page
-         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/run.sh $<TARGET_FILE:magcald>
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/run.sh $<TARGET_FILE:magcald> $<TARGET_FILE:magcal-sim>
                  ${CMAKE_CURRENT_BINARY_DIR})
 # A browser cannot run under ASan, and the test takes ~2 min (four daemons, a restart, waits
 # for a live fit to pass).

@@ -2,10 +2,11 @@
 # ctest entry of the browser test: installs playwright-core from the committed lock file into
 # the build dir (npm ci; skipped when that lock is already installed, so it also runs offline),
 # then runs test.mjs against the given magcald.
-#   run.sh MAGCALD_PATH BUILD_DIR
+#   run.sh MAGCALD_PATH MAGCAL_SIM_PATH BUILD_DIR
 set -euo pipefail
 magcald=$1
-build_dir=$2
+magcal_sim=$2
+build_dir=$3
 src=$(cd "$(dirname "$0")" && pwd)
 work=$build_dir/npm
 mkdir -p "$work"
@@ -16,4 +17,4 @@ if ! cmp -s "$src/package-lock.json" "$stamp"; then
   cp "$src/package-lock.json" "$stamp"
 fi
 cd "$work"
-exec node test.mjs --magcald "$magcald" --out "$build_dir/artifacts"
+exec node test.mjs --magcald "$magcald" --magcal-sim "$magcal_sim" --out "$build_dir/artifacts"

@@ -70,6 +70,16 @@ export function pick(object, ...paths) {
   return undefined;
 }
 
+// A submit or click handler that runs `action` and keeps the focus where it was: a button
+// disabled while its request runs would otherwise drop the focus to the page body.
+export function keepFocus(button, action) {
+  return async (event) => {
+    event.preventDefault();
+    await action();
+    if (document.activeElement === document.body && !button.disabled) button.focus();
+  };
+}
+
 export function sleep(ms) {
   return new Promise((resolve) => setTimeout(resolve, ms));
 }

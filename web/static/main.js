@@ -7,11 +7,13 @@
 //   samples.js the samples for the plots                      api.js     requests, token, errors
 //   live.js    the live fit while collecting                guide.js   the next pose to hold
 //   verify.js  a verification on a second rotation          history.js the sessions
+//   device.js  the bridge: rate, range and the self-test
 import { api, clearError, errorText, reviewError, showError } from './api.js';
-import { $ } from './format.js';
+import { $, keepFocus } from './format.js';
 import { drawCoverage, renderCoverage, setMarker } from './map.js';
 import { renderGuide } from './guide.js';
 import { initPlots } from './plots.js';
+import * as device from './device.js';
 import * as history from './history.js';
 import * as live from './live.js';
 import * as result from './result.js';
@@ -45,6 +47,7 @@ function onStatus(status) {
   reconnectedPending = false;
   samples.onStatus(status);
   history.onStatus(status);
+  device.onStatus(status);
 }
 
 // One coverage definition on screen: the fit's (directions of the calibrated samples K (m - b),
@@ -83,6 +86,7 @@ function onConnection(conn) {
   if (conn.reconnected) reconnectedPending = true;
   renderConnection(conn);
   renderButtons(lastStatus, reachable, busy);
+  device.onConnection(reachable);
 }
 
 async function post(path, body, onOk = null) {
@@ -106,16 +110,6 @@ async function post(path, body, onOk = null) {
     busy = false;
     renderButtons(lastStatus, reachable, busy);
   }
-}
-
-// Focus stays where it was: a button disabled while its request runs would otherwise drop the
-// focus to the page body.
-function keepFocus(button, action) {
-  return async (event) => {
-    event.preventDefault();
-    await action();
-    if (document.activeElement === document.body && !button.disabled) button.focus();
-  };
 }
 
 // POST /start's body from the form: only what the operator filled in (web/API.md).
@@ -154,6 +148,7 @@ function wireButtons() {
 }
 
 wireButtons();
+device.wireDevice();
 initPlots(drawCoverage);
 drawCoverage();
 renderButtons(null, false, false);

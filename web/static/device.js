@@ -1,0 +1,223 @@
+// The device panel: what the bridge says about itself (GET /device: firmware, chip, id, rate,
+// range), controls for the rate and the range offering only the values the daemon says the chip
+// has (`supported`), and the chip's self-test (POST /selftest) with its readings, limits, pass or
+// fail and the reasons. The rate and range change only between sessions (the daemon answers 409
+// while one collects), so the controls are disabled then and say why.
+import { api } from './api.js';
+import { $, escapeHtml, keepFocus, setText } from './format.js';
+
+let device = null;    // the last GET /device (or /device/config) answer
+let bridgeKey = null; // what /status said about the bridge when `device` was fetched
+let busy = false;     // a device request is in flight
+let view = { reachable: false, collecting: false, connected: false };
+
+// Plain words for the daemon's error codes (web/API.md "Device"); its own message follows.
+const PLAIN = {
+  NOT_SUPPORTED: 'Not supported by this device.',
+  BRIDGE_TIMEOUT: 'The bridge did not answer in time: check its USB cable and power, then try again.',
+  DEVICE_UNAVAILABLE: 'The device is not connected.',
+  NO_SENSOR: 'The bridge answers but no sensor does: check the sensor\'s wiring.',
+  COLLECTING: 'A session is collecting: the rate and range change only between sessions. Stop it first.',
+  UNSUPPORTED_VALUE: 'The chip does not have that value.',
+  BRIDGE_ERROR: 'The bridge refused the command.',
+  NETWORK: 'The daemon did not answer.',
+};
+
+// {code, message} of a failed reply.
+async function failure(response) {
+  try {
+    const body = await response.json();
+    if (body && body.error) return { code: body.error.code, message: body.error.message };
+  } catch (_) {
+    // not JSON
+  }
+  return { code: `HTTP ${response.status}`, message: response.statusText };
+}
+
+// The panel's message line: a plain sentence, the daemon's words after it.
+function say(what, error) {
+  const el = $('device-message');
+  if (!error) {
+    el.hidden = true;
+    el.textContent = '';
+    el.dataset.code = '';
+    return;
+  }
+  el.hidden = false;
+  el.dataset.code = error.code;
+  el.textContent = `${what}: ${PLAIN[error.code] || error.code}${error.message ? ` (${error.message})` : ''}`;
+}
+
+// On every status: refetch /device when the bridge's identity changed (a connect, a change from
+// here or elsewhere); keep the controls in step with the state.
+export function onStatus(status) {
+  const d = status.device || {};
+  view.collecting = status.state === 'collecting';
+  view.connected = Boolean(d.connected);
+  const key = `${d.connected ? 'on' : 'off'} ${JSON.stringify(d.bridge ?? null)}`;
+  if (key !== bridgeKey && !busy) {
+    bridgeKey = key;
+    if (d.connected) load();
+    else {
+      device = null;
+      render();
+    }
+  }
+  renderControls();
+}
+
+export function onConnection(reachable) {
+  view.reachable = reachable;
+  renderControls();
+}
+
+async function load() {
+  try {
+    const response = await api('/device');
+    if (!response.ok) {
+      device = null;
+      render();
+      say('device', await failure(response));
+      return;
+    }
+    device = await response.json();
+    render();
+    say('', null);
+  } catch (_) {
+    // the connection state says the daemon is unreachable; the next status retries
+    bridgeKey = null;
+  }
+}
+
+function render() {
+  const panel = $('device-card');
+  panel.dataset.chip = device ? device.chip : '';
+  if (!device) {
+    $('device-facts').innerHTML = '';
+    fillSelect($('device-rate'), [], null);
+    fillSelect($('device-range'), [], null);
+    renderControls();
+    return;
+  }
+  const range = typeof device.range_ga === 'number' ? `±${device.range_ga} G (code ${device.range}` +
+                    `${typeof device.lsb_per_gauss === 'number' ? `, ${device.lsb_per_gauss} LSB/G` : ''})`
+                                                    : `code ${device.range}`;
+  const facts = [
+    ['firmware', 'device-firmware', device.firmware],
+    ['chip', 'device-chip', device.chip],
+    ['chip id', 'device-chip-id', device.chip_id],
+    ['rate', 'device-rate-hz', `${device.rate_hz} Hz`],
+    ['range', 'device-range-now', range],
+    ['streaming', 'device-streaming', device.streaming ? 'yes' : 'no'],
+    ['round trip', 'device-round-trip', typeof device.round_trip_ms === 'number' ? `${device.round_trip_ms} ms` : '—'],
+  ];
+  $('device-facts').innerHTML = facts.map(([name, id, value]) =>
+    `<dt>${name}</dt><dd id="${id}">${escapeHtml(String(value))}</dd>`).join('');
+  const supported = device.supported || { rates_hz: [], ranges: [] };
+  fillSelect($('device-rate'), supported.rates_hz.map((hz) => [String(hz), `${hz} Hz`]), String(device.rate_hz));
+  fillSelect($('device-range'), supported.ranges.map((r) =>
+    [String(r.range), typeof r.range_ga === 'number' ? `±${r.range_ga} G (code ${r.range})` : `code ${r.range}`]),
+  String(device.range));
+  renderControls();
+}
+
+function fillSelect(select, options, selected) {
+  const html = options.map(([value, label]) => `<option value="${escapeHtml(value)}">${escapeHtml(label)}</option>`).join('');
+  if (select.dataset.html !== html) {
+    select.innerHTML = html;
+    select.dataset.html = html;
+  }
+  if (selected !== null && select.value !== selected && !select.matches(':focus')) select.value = selected;
+}
+
+// Enabled only when the daemon is reachable, nothing is in flight, the bridge has identified
+// itself and (for the rate and range) no session collects.
+function renderControls() {
+  const blocked = !view.reachable || busy || !view.connected || !device;
+  const canConfigure = !blocked && !view.collecting && device.supported;
+  $('device-rate').disabled = !canConfigure;
+  $('device-range').disabled = !canConfigure;
+  $('device-apply').disabled = !canConfigure;
+  $('selftest').disabled = blocked;
+  let note = '';
+  if (!view.reachable) note = '';
+  else if (!view.connected) note = 'No device connected.';
+  else if (!device) note = 'The bridge has not identified itself (a text device or firmware without commands has no controls).';
+  else if (view.collecting) note = 'A session is collecting: the rate and range are fixed until it stops.';
+  setText('device-note', note);
+  $('device-card').dataset.collecting = String(view.collecting);
+}
+
+async function request(what, path, body, onOk) {
+  busy = true;
+  renderControls();
+  try {
+    const response = await api(path, { method: 'POST', body });
+    if (!response.ok) {
+      say(what, await failure(response));
+      return;
+    }
+    say('', null);
+    onOk(await response.json());
+  } catch (error) {
+    say(what, { code: 'NETWORK', message: error.message });
+  } finally {
+    busy = false;
+    renderControls();
+  }
+}
+
+// POST /device/config with what the operator changed; the answer is the new /device object.
+function apply() {
+  if (!device) return Promise.resolve();
+  const body = {};
+  const rate = Number($('device-rate').value);
+  const range = Number($('device-range').value);
+  if ($('device-rate').value !== '' && rate !== device.rate_hz) body.rate_hz = rate;
+  if ($('device-range').value !== '' && range !== device.range) body.range = range;
+  if (Object.keys(body).length === 0) return Promise.resolve();
+  return request('change', '/device/config', body, (reply) => {
+    device = reply;
+    render();
+  });
+}
+
+function selfTest() {
+  setText('selftest-verdict', 'running…');
+  $('selftest-verdict').dataset.pass = '';
+  return request('self-test', '/selftest', undefined, renderSelfTest).finally(() => {
+    if ($('selftest-verdict').textContent === 'running…') setText('selftest-verdict', '');
+  });
+}
+
+// The self-test's readings per axis under both biases, beside the limits it was judged by.
+function renderSelfTest(reply) {
+  const out = $('selftest-result');
+  out.hidden = false;
+  const { low, high, units } = reply.limits;
+  const verdict = $('selftest-verdict');
+  verdict.textContent = reply.pass ? 'pass' : 'FAIL';
+  verdict.dataset.pass = String(reply.pass);
+  const inside = (v, sign) => sign * v >= low && sign * v <= high;
+  const rows = ['x', 'y', 'z'].map((axis) => {
+    const p = reply.positive_bias[axis];
+    const n = reply.negative_bias[axis];
+    return `<tr><th scope="row">${axis}</th>` +
+           `<td id="selftest-pos-${axis}" data-inside="${inside(p, 1)}">${p}${inside(p, 1) ? '' : ' ✗'}</td>` +
+           `<td id="selftest-neg-${axis}" data-inside="${inside(n, -1)}">${n}${inside(n, -1) ? '' : ' ✗'}</td></tr>`;
+  }).join('');
+  $('selftest-table').innerHTML =
+      `<caption>readings in ${escapeHtml(units)} at gain code ${reply.gain_code}; pass: ${low}..${high} under + bias, ` +
+      `−${high}..−${low} under − bias</caption>` +
+      `<tr><th scope="col">axis</th><th scope="col">+ bias</th><th scope="col">− bias</th></tr>${rows}`;
+  $('selftest-limits').textContent = `Limits: ${reply.limits.source}. Run at ${reply.at}` +
+                                     `${reply.session_id ? `, kept with session ${reply.session_id}` : ''}; ` +
+                                     `round trip ${reply.round_trip_ms} ms.`;
+  $('selftest-reasons').innerHTML = reply.reasons.map((r) => `<li>${escapeHtml(r)}</li>`).join('');
+}
+
+export function wireDevice() {
+  $('device-form').addEventListener('submit', keepFocus($('device-apply'), apply));
+  $('selftest').addEventListener('click', keepFocus($('selftest'), selfTest));
+  renderControls();
+}
