@@ -1,6 +1,6 @@
 // Canvas helpers shared by the coverage map and the plots.
 
-// Sizes the canvas backing store to its CSS size times the pixel ratio.
+// Sizes the canvas backing store to its CSS size times the pixel ratio and clears it.
 export function prepare(canvas) {
   const width = canvas.clientWidth;
   const height = canvas.clientHeight;
@@ -16,6 +16,18 @@ export function prepare(canvas) {
   ctx.setTransform(ratio, 0, 0, ratio, 0, 0);
   ctx.clearRect(0, 0, width, height);
   canvas.logical = { width, height };
+  return ctx;
+}
+
+// The context of a canvas drawn before, to draw more onto it (nothing cleared), or null when its
+// size changed since (then it must be drawn again from prepare()).
+export function keep(canvas) {
+  const logical = canvas.logical;
+  if (!logical || canvas.clientWidth !== logical.width || canvas.clientHeight !== logical.height) return null;
+  const ratio = window.devicePixelRatio || 1;
+  if (canvas.width !== Math.round(logical.width * ratio) || canvas.height !== Math.round(logical.height * ratio)) return null;
+  const ctx = canvas.getContext('2d');
+  ctx.setTransform(ratio, 0, 0, ratio, 0, 0);
   return ctx;
 }
 

@@ -1,49 +1,215 @@
 // The thesis's Figure 1.1: raw samples with the fitted ellipsoid and calibrated samples
 // C = K (m − b) with the target sphere, each in 3-D (turned by drag or the arrow keys) and in
 // three projections. Plain canvas code; large sessions are thinned for drawing only.
-import { $, fmtShort, setText } from './format.js';
-import { emptyNote, prepare } from './canvas.js';
+//
+// Drawing is the page's main cost, so a canvas is drawn only where something changed: new
+// samples are drawn onto the kept canvas (the thinned set only grows between doublings of its
+// stride), a new calibration redraws only when it would move something on screen by half a pixel
+// or more, a point outside a panel's frame redraws that panel at a new scale, and a canvas off
+// screen (or in a hidden tab) waits until it is seen.
+import { $, fmtShort, setText, unitName } from './format.js';
+import { emptyNote, keep, prepare } from './canvas.js';
 
 const query = new URLSearchParams(location.search);
 // Drawing cap: large sessions are thinned for drawing only (the fit always uses every sample).
-export const PLOT_CAP = parseCap(query.get('max_points'), 4000);
+const PLOT_CAP = parseCap(query.get('max_points'), 4000);
 
 function parseCap(text, fallback) {
   const n = Number.parseInt(text ?? '', 10);
   return Number.isFinite(n) && n >= 1 ? Math.min(n, 1000000) : fallback;
 }
 
+// A calibration that moves nothing on screen by this much (CSS px) is not redrawn.
+const REDRAW_PX = 0.5;
+
 let raw = new Float64Array(0);  // every sample of the session, x y z interleaved
 let rawCount = 0;
-let calibration = null;  // {K, b, Kinv, target} of the shown result
+let generation = -1;  // of the sample buffer (samples.js starts a new one on a reset)
+let units = '';       // the samples' unit, from the CSV header ("uT")
+let calibration = null;  // {K, b, Kinv, target} applied to the drawn points
 let calNote = 'no fit yet';  // said in the calibrated views when there is no calibration to apply
 
-export function setSamples(values, count) {
-  raw = values;
-  rawCount = count;
-  $('figure-card').dataset.samples = String(count);
-  drawPlots();
+// Every `stride`-th sample is drawn, stride the smallest power of two that keeps at most
+// PLOT_CAP of them, so that new samples only add points until the next doubling.
+let stride = 1;
+const panels = {
+  raw: { pts: new Float64Array(0), n: 0, shape: null, frame: null },
+  cal: { pts: new Float64Array(0), n: 0, shape: null, frame: null },
+};
+
+// The eight canvases: panel, kind and (projections) the two axes shown.
+const CANVASES = [
+  ['raw-3d', 'raw', '3d'], ['raw-xy', 'raw', '2d', 0, 1], ['raw-yz', 'raw', '2d', 1, 2], ['raw-xz', 'raw', '2d', 0, 2],
+  ['cal-3d', 'cal', '3d'], ['cal-xy', 'cal', '2d', 0, 1], ['cal-yz', 'cal', '2d', 1, 2], ['cal-xz', 'cal', '2d', 0, 2],
+].map(([id, panel, kind, a, b]) => ({ id, panel, kind, a, b, valid: false, drawn: 0, visible: true }));
+
+function strideFor(count) {
+  let s = 1;
+  while (Math.ceil(count / s) > PLOT_CAP) s *= 2;
+  return s;
 }
 
-// parts {K, b, target} of a result for these samples, or null with why none is applied.
+export function setSamples(values, count, bufferGeneration, sampleUnits) {
+  const restart = bufferGeneration !== generation || count < rawCount;
+  raw = values;
+  rawCount = count;
+  generation = bufferGeneration;
+  if (sampleUnits !== undefined && sampleUnits !== units) {
+    units = sampleUnits;
+    invalidate('raw');
+  }
+  $('figure-card').dataset.samples = String(count);
+  const s = strideFor(count);
+  if (restart || s !== stride) {
+    stride = s;
+    rethin();
+  } else {
+    appendNew();
+  }
+  describe();
+  schedule();
+}
+
+// parts {K, b, target, units} of a result for these samples, or null with why none is applied.
+// A calibration in another unit than the samples' is not applied (its b would be misplaced).
 export function setCalibration(parts, why = 'no fit yet') {
   const K = parts ? parts.K : null;
   const b = parts ? parts.b : null;
   calNote = why;
-  if (!Array.isArray(K) || K.length !== 3 || !Array.isArray(b) || b.length !== 3) {
-    calibration = null;
-  } else {
-    calibration = { K, b, Kinv: inverse3(K), target: Number(parts.target) || 1 };
+  let next = null;
+  if (Array.isArray(K) && K.length === 3 && Array.isArray(b) && b.length === 3) {
+    next = { K, b, Kinv: inverse3(K), target: Number(parts.target) || 1, units: parts.units || '' };
+    if (next.units && units && next.units !== units) {
+      calNote = `the fit is in ${unitName(next.units)}, the samples in ${unitName(units)}`;
+      next = null;
+    }
   }
-  drawPlots();
+  if (next && calibration && looksSame(calibration, next)) return;
+  calibration = next;
+  panels.cal.pts = new Float64Array(0);
+  panels.cal.n = 0;
+  calibrateNew();
+  for (const key of ['raw', 'cal']) reframe(key);
+  describe();
+  schedule();
 }
 
-// Evenly spread indices: exactly min(count, cap) of them, first sample always included.
-function thinnedIndices(count, cap) {
-  const shown = Math.min(count, cap);
-  const indices = new Uint32Array(shown);
-  for (let k = 0; k < shown; k++) indices[k] = Math.floor(k * count / shown);
-  return indices;
+// Takes every stride-th sample afresh (a new buffer or a new stride).
+function rethin() {
+  for (const key of ['raw', 'cal']) {
+    panels[key].pts = new Float64Array(0);
+    panels[key].n = 0;
+  }
+  appendNew(true);
+}
+
+function grow(panel, n) {
+  if (3 * n <= panel.pts.length) return;
+  const next = new Float64Array(Math.max(3 * n, 2 * panel.pts.length, 3 * 256));
+  next.set(panel.pts.subarray(0, 3 * panel.n));
+  panel.pts = next;
+}
+
+// Adds the samples after the drawn ones (every stride-th); a panel whose frame they leave is
+// framed again (and so redrawn).
+function appendNew(reframeAll = false) {
+  const r = panels.raw;
+  const total = Math.ceil(rawCount / stride);
+  if (total <= r.n && !reframeAll) return;
+  grow(r, total);
+  for (let k = r.n; k < total; k++) {
+    const s = 3 * k * stride;
+    r.pts[3 * k] = raw[s];
+    r.pts[3 * k + 1] = raw[s + 1];
+    r.pts[3 * k + 2] = raw[s + 2];
+  }
+  const from = r.n;
+  r.n = total;
+  calibrateNew();
+  for (const key of ['raw', 'cal']) {
+    const p = panels[key];
+    if (reframeAll || !p.frame || !inside(p.frame, p.pts, from, p.n)) reframe(key);
+  }
+}
+
+// Calibrates the raw points the calibrated panel does not have yet.
+function calibrateNew() {
+  const r = panels.raw;
+  const c = panels.cal;
+  if (!calibration) {
+    c.n = 0;
+    return;
+  }
+  grow(c, r.n);
+  const { K, b } = calibration;
+  for (let k = c.n; k < r.n; k++) {
+    const dx = r.pts[3 * k] - b[0];
+    const dy = r.pts[3 * k + 1] - b[1];
+    const dz = r.pts[3 * k + 2] - b[2];
+    for (let row = 0; row < 3; row++) c.pts[3 * k + row] = K[row][0] * dx + K[row][1] * dy + K[row][2] * dz;
+  }
+  c.n = r.n;
+}
+
+// Outline shapes x = center + M u over unit vectors u. Raw: the fitted ellipsoid
+// {m : |K (m - b)| = R}, i.e. m = b + R K^-1 u. Calibrated: the sphere of radius R.
+function shapeOf(key) {
+  if (!calibration) return null;
+  const R = calibration.target;
+  if (key === 'cal') return { center: [0, 0, 0], M: [[R, 0, 0], [0, R, 0], [0, 0, R]] };
+  return calibration.Kinv ? { center: calibration.b, M: calibration.Kinv.map((row) => row.map((v) => v * R)) } : null;
+}
+
+function reframe(key) {
+  const p = panels[key];
+  p.shape = shapeOf(key);
+  p.frame = frameOf(p.pts, p.n, p.shape);
+  invalidate(key);
+}
+
+function invalidate(key, kind = null) {
+  for (const c of CANVASES) if (c.panel === key && (!kind || c.kind === kind)) c.valid = false;
+}
+
+// The points from..n all within the frame's box (so the canvas's scale still holds them).
+function inside(frame, pts, from, n) {
+  for (let k = from; k < n; k++) {
+    for (let a = 0; a < 3; a++) {
+      if (Math.abs(pts[3 * k + a] - frame.center[a]) > frame.half) return false;
+    }
+  }
+  return true;
+}
+
+// Would the new calibration move a drawn point or outline by half a pixel or more? The points
+// are affine in the calibration, so the largest move over the raw frame's box is at a corner.
+function looksSame(old, next) {
+  if (old.target !== next.target || old.units !== next.units || !old.Kinv !== !next.Kinv) return false;
+  const rawFrame = panels.raw.frame;
+  const calFrame = panels.cal.frame;
+  if (!rawFrame || !calFrame || panels.cal.n === 0) return false;
+  const px = (frame, key) => {
+    const smallest = Math.min(...CANVASES.filter((c) => c.panel === key)
+                                       .map((c) => Math.min($(c.id).clientWidth, $(c.id).clientHeight) || 100));
+    return frame.half / Math.max(10, smallest / 2 - 14);
+  };
+  let move = 0;
+  for (let corner = 0; corner < 8; corner++) {
+    const m = [0, 1, 2].map((a) => rawFrame.center[a] + ((corner >> a) & 1 ? 1 : -1) * rawFrame.half);
+    for (let row = 0; row < 3; row++) {
+      const c = (cal) => [0, 1, 2].reduce((sum, j) => sum + cal.K[row][j] * (m[j] - cal.b[j]), 0);
+      move = Math.max(move, Math.abs(c(old) - c(next)));
+    }
+  }
+  if (move >= REDRAW_PX * px(calFrame, 'cal')) return false;
+  // The raw outline: |Δcenter| + |ΔM| (Frobenius) bounds how far any of its points moves.
+  let outline = Math.hypot(...[0, 1, 2].map((a) => old.b[a] - next.b[a]));
+  if (old.Kinv) {
+    let sq = 0;
+    for (let i = 0; i < 3; i++) for (let j = 0; j < 3; j++) sq += ((old.Kinv[i][j] - next.Kinv[i][j]) * old.target) ** 2;
+    outline += Math.sqrt(sq);
+  }
+  return outline < REDRAW_PX * px(rawFrame, 'raw');
 }
 
 function inverse3(m) {
@@ -62,51 +228,12 @@ function inverse3(m) {
   ];
 }
 
-// Points drawn by each panel: thinned raw samples, and the same samples calibrated.
-function panelData() {
-  const indices = thinnedIndices(rawCount, PLOT_CAP);
-  const n = indices.length;
-  const rawPts = new Float64Array(3 * n);
-  for (let k = 0; k < n; k++) {
-    const s = 3 * indices[k];
-    rawPts[3 * k] = raw[s];
-    rawPts[3 * k + 1] = raw[s + 1];
-    rawPts[3 * k + 2] = raw[s + 2];
-  }
-  let calPts = new Float64Array(0);
-  if (calibration) {
-    const { K, b } = calibration;
-    calPts = new Float64Array(3 * n);
-    for (let k = 0; k < n; k++) {
-      const dx = rawPts[3 * k] - b[0];
-      const dy = rawPts[3 * k + 1] - b[1];
-      const dz = rawPts[3 * k + 2] - b[2];
-      for (let r = 0; r < 3; r++) calPts[3 * k + r] = K[r][0] * dx + K[r][1] * dy + K[r][2] * dz;
-    }
-  }
-  // Outline shapes: x = center + M u over unit vectors u. Raw: the fitted ellipsoid
-  // {m : |K (m - b)| = R}, i.e. m = b + R K^-1 u. Calibrated: the sphere of radius R.
-  let rawShape = null;
-  let calShape = null;
-  if (calibration) {
-    const R = calibration.target;
-    calShape = { center: [0, 0, 0], M: [[R, 0, 0], [0, R, 0], [0, 0, R]] };
-    if (calibration.Kinv) {
-      rawShape = { center: calibration.b, M: calibration.Kinv.map((row) => row.map((v) => v * R)) };
-    }
-  }
-  return {
-    raw: { pts: rawPts, shape: rawShape, frame: frameOf(rawPts, rawShape) },
-    cal: { pts: calPts, shape: calShape, frame: frameOf(calPts, calShape) },
-  };
-}
-
 // Center (per axis) and one half-range for all axes, so projections keep equal scale and
 // the squash of soft iron stays visible.
-function frameOf(pts, shape) {
+function frameOf(pts, n, shape) {
   const lo = [Infinity, Infinity, Infinity];
   const hi = [-Infinity, -Infinity, -Infinity];
-  for (let k = 0; k < pts.length; k += 3) {
+  for (let k = 0; k < 3 * n; k += 3) {
     for (let a = 0; a < 3; a++) {
       if (pts[k + a] < lo[a]) lo[a] = pts[k + a];
       if (pts[k + a] > hi[a]) hi[a] = pts[k + a];
@@ -134,37 +261,75 @@ function frameOf(pts, shape) {
   return { center: centerOf(), half: halfOf() * 1.08, origin };
 }
 
-const view = { yaw: -0.65, pitch: 0.35 };  // shared by both 3-D views, so they turn together
-let plotData = null;
+// The unit of a panel's numbers: the samples' for the raw panel; the calibrated panel is in
+// units of the target field, which is the samples' unit unless the target is the unit sphere.
+function unitOf(key) {
+  if (key === 'raw') return unitName(units);
+  return calibration && calibration.target !== 1 ? unitName(calibration.units || units) : '';
+}
 
-function drawPlots() {
-  plotData = panelData();
-  for (const [key, data] of Object.entries(plotData)) {
-    draw3d($(`${key}-3d`), data);
-    draw2d($(`${key}-xy`), data, 0, 1);
-    draw2d($(`${key}-yz`), data, 1, 2);
-    draw2d($(`${key}-xz`), data, 0, 2);
-  }
-  // Text alternatives: what each view shows, for a screen reader.
-  for (const [key, data] of Object.entries(plotData)) {
-    const n = data.pts.length / 3;
+// Text alternatives: what each view shows, for a screen reader; and the note under the title.
+function describe() {
+  for (const key of ['raw', 'cal']) {
+    const n = panels[key].n;
     const what = key === 'raw' ? 'raw samples m' : 'calibrated samples C = K (m − b)';
-    const shape = data.shape ? (key === 'raw' ? ', with the fitted ellipsoid' : ', with the target sphere') : '';
+    const shape = panels[key].shape ? (key === 'raw' ? ', with the fitted ellipsoid' : ', with the target sphere') : '';
     const empty = key === 'cal' && n === 0 ? ` (${calNote})` : '';
+    const unit = unitOf(key) ? `, in ${unitOf(key)}` : (key === 'cal' && n > 0 ? ', in units of the target field' : '');
     for (const [suffix, view] of [['3d', '3-D view, arrow keys turn it'], ['xy', 'XY projection'], ['yz', 'YZ projection'], ['xz', 'XZ projection']]) {
-      $(`${key}-${suffix}`).setAttribute('aria-label', `${what}, ${view}: ${n} points${shape}${empty}`);
+      const label = `${what}, ${view}: ${n} points${unit}${shape}${empty}`;
+      const canvas = $(`${key}-${suffix}`);
+      if (canvas.getAttribute('aria-label') !== label) canvas.setAttribute('aria-label', label);
     }
   }
-  const shown = plotData.raw.pts.length / 3;
-  setText('plot-note', rawCount > shown ? `Showing ${shown} of ${rawCount} samples (thinned for drawing).`
+  const shown = panels.raw.n;
+  setText('plot-note', rawCount > shown ? `Showing ${shown} of ${rawCount} samples (1 in ${stride}, for drawing).`
                                          : `${rawCount} samples.`);
 }
 
-function redraw3d() {
-  if (!plotData) return;
-  draw3d($('raw-3d'), plotData.raw);
-  draw3d($('cal-3d'), plotData.cal);
+// ------------------------------------------------------------------ drawing
+
+let framePending = false;
+function schedule() {
+  if (framePending) return;
+  framePending = true;
+  requestAnimationFrame(() => {
+    framePending = false;
+    drawDue();
+  });
 }
+
+// Each visible canvas: drawn afresh when invalid, else only the points it lacks.
+function drawDue() {
+  if (document.hidden) return;
+  for (const c of CANVASES) {
+    if (!c.visible) continue;
+    const canvas = $(c.id);
+    const panel = panels[c.panel];
+    let ctx = c.valid ? keep(canvas) : null;
+    if (c.valid && ctx && c.drawn === panel.n) continue;
+    let from = c.drawn;
+    if (!ctx || panel.n < c.drawn) {
+      ctx = prepare(canvas);
+      from = 0;
+      c.drawn = 0;
+      if (!ctx) continue;
+      if (c.kind === '3d') background3d(ctx, canvas, panel, c.panel);
+      else background2d(ctx, canvas, panel, c.a, c.b, c.panel);
+    }
+    if (c.kind === '3d') points3d(ctx, canvas, panel, from);
+    else points2d(ctx, canvas, panel, c.a, c.b, from);
+    c.valid = true;
+    c.drawn = panel.n;
+    canvas.dataset.points = String(panel.n);
+    if (c.kind === '3d') {
+      canvas.dataset.yaw = view.yaw.toFixed(3);
+      canvas.dataset.pitch = view.pitch.toFixed(3);
+    }
+  }
+}
+
+const view = { yaw: -0.65, pitch: 0.35 };  // shared by both 3-D views, so they turn together
 
 // Orthographic view: turn about z by yaw, then tilt about x by pitch; screen right = x',
 // screen up = z', depth = y'.
@@ -178,35 +343,34 @@ function rotate(x, y, z) {
   return [x1, cp * y1 - sp * z, sp * y1 + cp * z];
 }
 
-const DEPTH_SHADES = 8;
-
-function draw3d(canvas, data) {
-  const ctx = prepare(canvas);
-  const n = data.pts.length / 3;
-  canvas.dataset.points = String(n);
-  canvas.dataset.yaw = view.yaw.toFixed(3);
-  canvas.dataset.pitch = view.pitch.toFixed(3);
-  if (!ctx) return;
+function screen3d(canvas, frame) {
   const { width, height } = canvas.logical;
-  if (n === 0) {
-    emptyNote(ctx, width, height, canvas.id.startsWith('cal') ? calNote : 'no samples yet');
-    return;
-  }
-  const { center, half } = data.frame;
+  const { center, half } = frame;
   const scale = (Math.min(width, height) / 2 - 14) / (half * 1.05);
-  const toScreen = (x, y, z) => {
+  return (x, y, z) => {
     const [u, depth, v] = rotate(x - center[0], y - center[1], z - center[2]);
     return [width / 2 + u * scale, height / 2 - v * scale, depth];
   };
+}
 
-  // axes through the origin (or the frame's center when the origin is far), labelled at
-  // their positive ends
+const DEPTH_SHADES = 8;
+const AXIS_COLORS = ['#c62828', '#1a7f37', '#1f6feb'];
+
+// Axes through the origin (or the frame's center when the origin is far), labelled at their
+// positive ends, the unit in a corner, and the outline.
+function background3d(ctx, canvas, panel, key) {
+  const { width, height } = canvas.logical;
+  if (panel.n === 0) {
+    emptyNote(ctx, width, height, key === 'cal' ? calNote : 'no samples yet');
+    return;
+  }
+  const { center, half } = panel.frame;
+  const toScreen = screen3d(canvas, panel.frame);
   ctx.lineWidth = 1;
   ctx.font = '11px system-ui, sans-serif';
   ctx.textAlign = 'center';
   ctx.textBaseline = 'middle';
-  const axisColors = ['#c62828', '#1a7f37', '#1f6feb'];
-  const through = data.frame.origin ? [0, 0, 0] : center;
+  const through = panel.frame.origin ? [0, 0, 0] : center;
   for (let a = 0; a < 3; a++) {
     const end = [...through];
     const start = [...through];
@@ -214,26 +378,36 @@ function draw3d(canvas, data) {
     start[a] = center[a] - half;
     const [x0, y0] = toScreen(...start);
     const [x1, y1] = toScreen(...end);
-    ctx.strokeStyle = axisColors[a];
+    ctx.strokeStyle = AXIS_COLORS[a];
     ctx.globalAlpha = 0.5;
     ctx.beginPath();
     ctx.moveTo(x0, y0);
     ctx.lineTo(x1, y1);
     ctx.stroke();
     ctx.globalAlpha = 1;
-    ctx.fillStyle = axisColors[a];
+    ctx.fillStyle = AXIS_COLORS[a];
     const clamp = (v, hi) => Math.max(7, Math.min(hi - 7, v));
     ctx.fillText('xyz'[a], clamp(x1 + (x1 - x0) * 0.04, width), clamp(y1 + (y1 - y0) * 0.04, height));
   }
+  ctx.fillStyle = '#667085';
+  ctx.textAlign = 'left';
+  ctx.textBaseline = 'bottom';
+  const unit = unitOf(key);
+  ctx.fillText(`axes ±${fmtShort(half)}${unit ? ` ${unit}` : key === 'cal' ? ' (target field = 1)' : ''}`, 4, height - 3);
+  if (panel.shape) drawWireframe(ctx, panel.shape, toScreen);
+}
 
-  if (data.shape) drawWireframe(ctx, data.shape, toScreen);
-
-  // points, batched into a few depth shades (near = dark) instead of sorting
+// Points batched into a few depth shades (near = dark) instead of sorting; points added later
+// are drawn over the earlier ones.
+function points3d(ctx, canvas, panel, from) {
+  const n = panel.n;
+  if (n === 0 || from >= n) return;
+  const toScreen = screen3d(canvas, panel.frame);
+  const half = panel.frame.half;
   const buckets = Array.from({ length: DEPTH_SHADES }, () => []);
-  for (let k = 0; k < n; k++) {
-    const [sx, sy, depth] = toScreen(data.pts[3 * k], data.pts[3 * k + 1], data.pts[3 * k + 2]);
-    const t = Math.max(0, Math.min(DEPTH_SHADES - 1,
-                                   Math.floor((depth / (half * 1.8) + 0.5) * DEPTH_SHADES)));
+  for (let k = from; k < n; k++) {
+    const [sx, sy, depth] = toScreen(panel.pts[3 * k], panel.pts[3 * k + 1], panel.pts[3 * k + 2]);
+    const t = Math.max(0, Math.min(DEPTH_SHADES - 1, Math.floor((depth / (half * 1.8) + 0.5) * DEPTH_SHADES)));
     buckets[t].push(sx, sy);
   }
   const dot = n > 2000 ? 1.6 : 2.2;
@@ -241,9 +415,7 @@ function draw3d(canvas, data) {
     const light = 25 + 45 * t / (DEPTH_SHADES - 1);
     ctx.fillStyle = `hsl(214, 70%, ${light}%)`;
     const bucket = buckets[t];
-    for (let k = 0; k < bucket.length; k += 2) {
-      ctx.fillRect(bucket[k] - dot / 2, bucket[k + 1] - dot / 2, dot, dot);
-    }
+    for (let k = 0; k < bucket.length; k += 2) ctx.fillRect(bucket[k] - dot / 2, bucket[k + 1] - dot / 2, dot, dot);
   }
 }
 
@@ -273,31 +445,29 @@ function drawWireframe(ctx, shape, toScreen) {
   }
 }
 
-// One projection (axes a, b) with equal scale on both axes, the origin cross, and the fitted
-// outline: the ellipse bounding the projection of x = c + M u, which is c_ab + L (cos t,
-// sin t) with L L^T = P P^T, P the rows a and b of M.
-function draw2d(canvas, data, a, b) {
-  const ctx = prepare(canvas);
-  const n = data.pts.length / 3;
-  canvas.dataset.points = String(n);
-  if (!ctx) return;
+function screen2d(canvas, frame, a, b) {
+  const { width, height } = canvas.logical;
+  const scale = (Math.min(width, height) / 2 - 14) / frame.half;
+  return [(value) => width / 2 + (value - frame.center[a]) * scale, (value) => height / 2 - (value - frame.center[b]) * scale];
+}
+
+// One projection (axes a, b) with equal scale on both axes: its axis names with the unit, the
+// origin cross, and the fitted outline: the ellipse bounding the projection of x = c + M u, which
+// is c_ab + L (cos t, sin t) with L L^T = P P^T, P the rows a and b of M.
+function background2d(ctx, canvas, panel, a, b, key) {
   const { width, height } = canvas.logical;
   const names = 'XYZ';
-  const pad = 14;
-  const { center, half } = data.frame;
-  const scale = (Math.min(width, height) / 2 - pad) / half;
-  const sx = (value) => width / 2 + (value - center[a]) * scale;
-  const sy = (value) => height / 2 - (value - center[b]) * scale;
-
+  const unit = unitOf(key);
   ctx.fillStyle = '#667085';
   ctx.font = '11px system-ui, sans-serif';
   ctx.textBaseline = 'top';
   ctx.textAlign = 'left';
-  ctx.fillText(`${names[a]}${names[b]}`, 4, 3);
-  if (n === 0) return;
+  ctx.fillText(`${names[a]}${names[b]}${unit ? ` (${unit})` : ''}`, 4, 3);
+  if (panel.n === 0) return;
   ctx.textAlign = 'right';
   ctx.textBaseline = 'bottom';
-  ctx.fillText(`±${fmtShort(half)}`, width - 3, height - 2);
+  ctx.fillText(`±${fmtShort(panel.frame.half)}${unit ? ` ${unit}` : ''}`, width - 3, height - 2);
+  const [sx, sy] = screen2d(canvas, panel.frame, a, b);
 
   // origin cross: for raw data its distance from the center is the hard-iron offset
   ctx.strokeStyle = '#c0c6d0';
@@ -309,21 +479,15 @@ function draw2d(canvas, data, a, b) {
   ctx.lineTo(width, sy(0));
   ctx.stroke();
 
-  ctx.fillStyle = 'rgba(31, 111, 235, 0.55)';
-  const dot = n > 2000 ? 1.2 : 1.8;
-  for (let k = 0; k < n; k++) {
-    ctx.fillRect(sx(data.pts[3 * k + a]) - dot / 2, sy(data.pts[3 * k + b]) - dot / 2, dot, dot);
-  }
-
-  if (data.shape) {
-    const M = data.shape.M;
+  if (panel.shape) {
+    const M = panel.shape.M;
     const s11 = M[a][0] ** 2 + M[a][1] ** 2 + M[a][2] ** 2;
     const s12 = M[a][0] * M[b][0] + M[a][1] * M[b][1] + M[a][2] * M[b][2];
     const s22 = M[b][0] ** 2 + M[b][1] ** 2 + M[b][2] ** 2;
     const l11 = Math.sqrt(s11);
     const l21 = l11 > 0 ? s12 / l11 : 0;
     const l22 = Math.sqrt(Math.max(0, s22 - l21 * l21));
-    const c = data.shape.center;
+    const c = panel.shape.center;
     ctx.strokeStyle = 'rgba(198, 40, 40, 0.9)';
     ctx.lineWidth = 1.5;
     ctx.beginPath();
@@ -338,12 +502,27 @@ function draw2d(canvas, data, a, b) {
   }
 }
 
+function points2d(ctx, canvas, panel, a, b, from) {
+  const n = panel.n;
+  if (n === 0 || from >= n) return;
+  const [sx, sy] = screen2d(canvas, panel.frame, a, b);
+  ctx.fillStyle = 'rgba(31, 111, 235, 0.55)';
+  const dot = n > 2000 ? 1.2 : 1.8;
+  for (let k = from; k < n; k++) {
+    ctx.fillRect(sx(panel.pts[3 * k + a]) - dot / 2, sy(panel.pts[3 * k + b]) - dot / 2, dot, dot);
+  }
+}
+
+// ------------------------------------------------------------------ turning, resizing, visibility
+
 const KEY_STEP_RAD = Math.PI / 36;  // 5° per arrow key press
 
 function turn(dYaw, dPitch) {
   view.yaw += dYaw;
   view.pitch = Math.max(-Math.PI / 2, Math.min(Math.PI / 2, view.pitch + dPitch));
-  requestRedraw3d();
+  invalidate('raw', '3d');
+  invalidate('cal', '3d');
+  schedule();
 }
 
 // Drag (mouse, pen or touch: pointer events) or the arrow keys turn both 3-D views.
@@ -374,16 +553,6 @@ function wireRotation() {
   }
 }
 
-let redrawPending = false;
-function requestRedraw3d() {
-  if (redrawPending) return;
-  redrawPending = true;
-  requestAnimationFrame(() => {
-    redrawPending = false;
-    redraw3d();
-  });
-}
-
 // Canvases follow their CSS size (grid reflow, phone rotation); onResize redraws the others.
 function wireResize(onResize) {
   let pending = false;
@@ -393,15 +562,31 @@ function wireResize(onResize) {
     requestAnimationFrame(() => {
       pending = false;
       onResize();
-      drawPlots();
+      for (const c of CANVASES) c.valid = false;
+      drawDue();
     });
   });
   for (const canvas of document.querySelectorAll('canvas')) observer.observe(canvas);
+}
+
+// Off-screen canvases are not drawn; one scrolled into view is brought up to date.
+function wireVisibility() {
+  const byId = new Map(CANVASES.map((c) => [c.id, c]));
+  const observer = new IntersectionObserver((entries) => {
+    for (const entry of entries) byId.get(entry.target.id).visible = entry.isIntersecting;
+    schedule();
+  });
+  for (const c of CANVASES) observer.observe($(c.id));
+  document.addEventListener('visibilitychange', () => {
+    if (!document.hidden) schedule();
+  });
 }
 
 export function initPlots(onResize) {
   document.body.dataset.plotCap = String(PLOT_CAP);
   wireRotation();
   wireResize(onResize);
-  drawPlots();
+  wireVisibility();
+  describe();
+  schedule();
 }

@@ -94,6 +94,7 @@ function resultParts(result) {
     K_stddev: pick(result, 'calibration.K_stddev', 'K_stddev'),
     b_stddev: pick(result, 'calibration.b_stddev', 'b_stddev'),
     target: pick(result, 'calibration.target_field', 'target_field') ?? 1,
+    units: pick(result, 'units') || '',
   };
 }
 

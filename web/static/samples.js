@@ -5,14 +5,16 @@
 import { api } from './api.js';
 import { setSamples } from './plots.js';
 
-// Fetch period while collecting (each fetch: the new rows only). Every fetch redraws the eight
-// plots, most of the page's CPU; 2 s matches the live fit's period.
+// Fetch period while collecting (each fetch: the new rows only, drawn onto the plots as they
+// are); 2 s matches the live fit's period.
 const SAMPLES_REFRESH_MS = 2000;
 
 let buffer = new Float64Array(3 * 1024);  // x y z interleaved; grows by doubling
 let count = 0;
 let sum = [0, 0, 0];  // of the samples held, for their mean
 let sessionId = null;  // whose samples the buffer holds
+let generation = 0;    // bumped whenever the buffer starts over (the plots redraw from scratch)
+let units;             // the samples' unit, from the CSV header ("x_uT,y_uT,z_uT")
 let lastFetch = 0;
 let inFlight = false;
 let again = false;      // a fetch was asked for while one was in flight
@@ -62,7 +64,7 @@ export async function loadSamples() {
       }
       break;
     }
-    setSamples(buffer, count);
+    setSamples(buffer, count, generation, units);
   } catch (_) {
     // try again on the next status tick
   } finally {
@@ -85,6 +87,7 @@ export function latest() {
 function reset(id, resync = false) {
   if (resync) document.body.dataset.samplesResyncs = String(Number(document.body.dataset.samplesResyncs || 0) + 1);
   sessionId = id;
+  generation += 1;
   count = 0;
   sum = [0, 0, 0];
   buffer = new Float64Array(3 * 1024);
@@ -102,6 +105,8 @@ function append(text) {
     grown.set(buffer.subarray(0, 3 * count));
     buffer = grown;
   }
+  const header = /^x_([A-Za-z]+),/.exec(lines[0] || '');
+  if (header) units = header[1];
   for (const line of lines) {
     const fields = line.split(',');
     if (fields.length < 3 || fields[0].trim() === '') continue;
