@@ -1,7 +1,7 @@
 // Guidance in the device's terms: the largest missing part of the sphere of directions turned
 // into the next pose to hold ("turn the sensor so its −Z axis points along the field"), with two
-// small glyphs of the sensor (the field as it points now, and as wanted) and, on the map, a
-// marker of the current direction. Directions are those of the coverage shown (the fit's
+// small glyphs of the sensor turned into its pose now and into the pose wanted (the field as a
+// fixed arrow beside it) and, on the map, a marker of the current direction. Directions are those of the coverage shown (the fit's
 // calibrated K (m − b) when there is one), in the sensor's axes.
 import { $, setText } from './format.js';
 import { prepare } from './canvas.js';
@@ -11,7 +11,7 @@ const SECTORS = 10;  // ...times sectors of longitude from atan2(y, x) = -pi
 const NEAR_COS = Math.cos(Math.PI / 3);  // a missing region within 60° counts toward a pose
 
 // Unit vector at the center of region `index` (band * SECTORS + sector).
-export function regionCenter(index) {
+function regionCenter(index) {
   const band = Math.floor(index / SECTORS);
   const sector = index % SECTORS;
   const z = -1 + (band + 0.5) * 2 / BANDS;
@@ -23,7 +23,7 @@ export function regionCenter(index) {
 const dot = (a, b) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
 
 // The direction (a region center) with the most missing regions within 60°, and that count.
-export function wantedDirection(hit) {
+function wantedDirection(hit) {
   if (typeof hit !== 'string' || hit.length !== BANDS * SECTORS) return null;
   const missing = [];
   for (let i = 0; i < hit.length; i++) if (hit[i] !== '1') missing.push(regionCenter(i));
@@ -38,7 +38,7 @@ export function wantedDirection(hit) {
 }
 
 // "+X", "−Z", ...: the sensor axis closest to a direction.
-export function axisName(d) {
+function axisName(d) {
   let a = 0;
   for (let k = 1; k < 3; k++) if (Math.abs(d[k]) > Math.abs(d[a])) a = k;
   return `${d[a] < 0 ? '−' : '+'}${'XYZ'[a]}`;
@@ -67,31 +67,74 @@ export function renderGuide(coverage, current) {
   drawGlyph($('glyph-want'), want && !want.done ? want.direction : null, 'wanted');
 }
 
-// The sensor as a flat box in a fixed view (its X, Y, Z axes labelled) with the field's
-// direction in its axes as an arrow.
+// The field's direction in the room as the glyphs draw it: down and to the north (into the
+// page), about the 60° dip of mid latitudes. Only the drawing uses it; a magnetometer cannot tell
+// the turn about the field, so the pose shown is the smallest turn that puts the direction there.
+const FIELD_WORLD = [0, 0.5, -Math.sqrt(0.75)];
+
+// The rotation (3×3, rows) that turns unit vector d onto unit vector f by the shortest way
+// (Rodrigues: R = I + [v]× + [v]×² / (1 + c), v = d × f, c = d · f).
+function turnOnto(d, f) {
+  const v = [d[1] * f[2] - d[2] * f[1], d[2] * f[0] - d[0] * f[2], d[0] * f[1] - d[1] * f[0]];
+  const c = dot(d, f);
+  if (c < -1 + 1e-9) {
+    // Opposite: half a turn about any axis perpendicular to d.
+    const p = Math.abs(d[0]) < 0.9 ? [1, 0, 0] : [0, 1, 0];
+    const q = p.map((x, i) => x - dot(p, d) * d[i]);
+    const n = Math.hypot(...q);
+    const u = q.map((x) => x / n);
+    return [0, 1, 2].map((i) => [0, 1, 2].map((j) => 2 * u[i] * u[j] - (i === j ? 1 : 0)));
+  }
+  const vx = [[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]];
+  const k = 1 / (1 + c);
+  return [0, 1, 2].map((i) => [0, 1, 2].map((j) =>
+    (i === j ? 1 : 0) + vx[i][j] + k * (vx[i][0] * vx[0][j] + vx[i][1] * vx[1][j] + vx[i][2] * vx[2][j])));
+}
+
+const apply = (R, p) => R.map((row) => row[0] * p[0] + row[1] * p[1] + row[2] * p[2]);
+
+// The sensor board turned into the pose in which the field (as it is now, or as wanted) points
+// along the room's field: the board, its chip face (+Z side) filled, its X, Y, Z axes labelled,
+// and the field as a fixed arrow beside it.
 function drawGlyph(canvas, direction, what) {
-  // Redrawn only when the arrow would move (status comes 4 times a second).
+  // Redrawn only when the pose would change visibly (status comes 4 times a second).
   const key = direction ? direction.map((v) => v.toFixed(2)).join(',') : 'none';
   if (canvas.dataset.drawn === key && canvas.width > 0) return;
   canvas.dataset.drawn = key;
+  const pose = direction ? turnOnto(direction, FIELD_WORLD) : null;
   const label = direction ? `field ${what}: along the sensor's ${axisName(direction)} axis ` +
-                                `(${direction.map((v) => v.toFixed(2)).join(', ')})`
+                                `(${direction.map((v) => v.toFixed(2)).join(', ')}); the sensor drawn turned so that ` +
+                                `axis points along the field (down and to the north), chip face ${dot(apply(pose, [0, 0, 1]), [0, 0, 1]) >= 0 ? 'up' : 'down'}`
                           : `field ${what}: not known yet`;
   canvas.setAttribute('aria-label', label);
   canvas.dataset.direction = direction ? direction.map((v) => v.toFixed(3)).join(',') : '';
+  canvas.dataset.pose = pose ? pose.map((row) => row.map((v) => v.toFixed(4)).join(' ')).join(';') : '';
+  canvas.dataset.field = FIELD_WORLD.map((v) => v.toFixed(4)).join(',');
   const ctx = prepare(canvas);
   if (!ctx) return;
   const { width, height } = canvas.logical;
-  const s = Math.min(width, height) * 0.34;
-  // Fixed oblique view: x to the right and a little down, y into the page (up-right), z up.
-  const view = (p) => [width / 2 + s * (p[0] + 0.45 * p[1]), height / 2 - s * (p[2] + 0.3 * p[1]) + 0.1 * s * p[0]];
+  const s = Math.min(width, height) * 0.3;
+  // Fixed oblique view of the room: x to the right, y (north) into the page (drawn up-right), z up.
+  const view = (p) => [width / 2 + s * (p[0] + 0.4 * p[1]), height / 2 - s * (p[2] + 0.3 * p[1])];
   const style = getComputedStyle(document.documentElement);
   const ink = style.getPropertyValue('--ink').trim() || '#1d2330';
   const accent = style.getPropertyValue('--accent').trim() || '#1f6feb';
-  // The board: a thin box, half-size 0.7 x 0.5 x 0.08.
+  const turned = (p) => view(pose ? apply(pose, p) : p);
+  // The board: a thin box, half-size 0.7 x 0.5 x 0.08; the chip face (z = +0.08) filled.
   const [bx, by, bz] = [0.7, 0.5, 0.08];
+  ctx.fillStyle = accent;
+  ctx.globalAlpha = 0.25;
+  ctx.beginPath();
+  for (const [k, [x, y]] of [[-bx, -by], [bx, -by], [bx, by], [-bx, by]].entries()) {
+    const [sx, sy] = turned([x, y, bz]);
+    if (k === 0) ctx.moveTo(sx, sy);
+    else ctx.lineTo(sx, sy);
+  }
+  ctx.closePath();
+  ctx.fill();
+  ctx.globalAlpha = 1;
   const corners = [];
-  for (const z of [-bz, bz]) for (const y of [-by, by]) for (const x of [-bx, bx]) corners.push(view([x, y, z]));
+  for (const z of [-bz, bz]) for (const y of [-by, by]) for (const x of [-bx, bx]) corners.push(turned([x, y, z]));
   ctx.strokeStyle = ink;
   ctx.lineWidth = 1;
   ctx.beginPath();
@@ -104,12 +147,20 @@ function drawGlyph(canvas, direction, what) {
   ctx.fillStyle = ink;
   ctx.textAlign = 'center';
   ctx.textBaseline = 'middle';
-  for (const [axis, tip] of [['X', [1.05, 0, 0]], ['Y', [0, 1.05, 0]], ['Z', [0, 0, 1.05]]]) {
-    ctx.fillText(axis, ...view(tip));
+  for (const [axis, tip] of [['X', [1.0, 0, 0]], ['Y', [0, 0.8, 0]], ['Z', [0, 0, 0.55]]]) {
+    const [x0, y0] = turned([0, 0, 0]);
+    const [x1, y1] = turned(tip);
+    ctx.beginPath();
+    ctx.moveTo(x0, y0);
+    ctx.lineTo(x1, y1);
+    ctx.stroke();
+    const [lx, ly] = turned(tip.map((v) => v * 1.25));
+    ctx.fillText(axis, lx, ly);
   }
   if (!direction) return;
-  const [x0, y0] = view([0, 0, 0]);
-  const [x1, y1] = view(direction);
+  // The field: a fixed arrow through the board's middle, along the room's field.
+  const [x0, y0] = view(FIELD_WORLD.map((v) => -1.3 * v));
+  const [x1, y1] = view(FIELD_WORLD.map((v) => 1.3 * v));
   ctx.strokeStyle = accent;
   ctx.fillStyle = accent;
   ctx.lineWidth = 2.5;
