@@ -14,7 +14,7 @@ const FILE_NAMES = {
 
 // The export's query: the format, and for the autopilots the frame options chosen on the page
 // (driver, external, orient: web/API.md; the daemon's defaults when left alone).
-export function exportQuery(format) {
+function exportQuery(format) {
   if (format === 'json') return '';
   const params = new URLSearchParams({ format });
   if (format === 'ardupilot' || format === 'px4') {
