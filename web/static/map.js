@@ -59,9 +59,13 @@ export function renderCoverage(coverage, source = 'estimate') {
   canvas.dataset.total = String(total);
   canvas.dataset.source = source;
   setText('coverage-source', SOURCES[source] || '');
-  canvas.setAttribute('aria-label', `coverage map: ${count} of ${total} regions seen`);
+  const label = `coverage map: ${count} of ${total} regions seen`;
+  if (canvas.getAttribute('aria-label') !== label) canvas.setAttribute('aria-label', label);
   setText('coverage-pct', `${(fraction * 100).toFixed(0)} %`);
-  $('coverage-bar').style.width = `${(fraction * 100).toFixed(1)}%`;
+  // A transform, not a width: it animates without a layout per frame.
+  const bar = $('coverage-bar');
+  const scale = `scaleX(${fraction.toFixed(3)})`;
+  if (bar.style.transform !== scale) bar.style.transform = scale;
   if (hit !== coverageHit) {
     coverageHit = hit;
     drawCoverage();

@@ -33,7 +33,16 @@ function renderDevice(device) {
   el.dataset.connected = state;
   if (el.textContent !== text) el.textContent = text;
   const age = device.last_frame_age_s;
-  setText('frame-age', typeof age === 'number' ? `${(age * 1000).toFixed(0)} ms ago` : '—');
+  setText('frame-age', frameAge(age));
+}
+
+// The last frame's age as an operator needs it: fresh, or how long ago to a tenth of a second.
+// (At 160 Hz the age in ms changes with every status; text that changes four times a second
+// costs a layout each time and says nothing more than "fresh".)
+const FRESH_S = 0.1;
+function frameAge(age) {
+  if (typeof age !== 'number' || !Number.isFinite(age)) return '—';
+  return age < FRESH_S ? `under ${FRESH_S} s ago` : `${age.toFixed(1)} s ago`;
 }
 
 function renderCounters(counters) {
