@@ -5,7 +5,12 @@
 // and the bytes the page received (Network.dataReceived, encoded, all requests including the
 // /events stream). Prints one JSON line per minute and a summary, and writes them to --report.
 //
-//   node page_cost.mjs --magcald PATH --minutes 10 --report FILE
+// Each row also has the machine's 1-minute load average, since the figure depends on it.
+// --static DIR serves the page's files from DIR instead of the daemon's embedded copy (the
+// daemon still answers every API request), to measure another version of the page, e.g.
+// `git archive main web/static | tar -x -C /tmp/before`.
+//
+//   node page_cost.mjs --magcald PATH --minutes 10 --report FILE [--static DIR]
 import { spawn } from 'node:child_process';
 import fs from 'node:fs';
 import net from 'node:net';
@@ -26,6 +31,7 @@ function argument(name, fallback) {
 const magcald = path.resolve(argument('magcald'));
 const minutes = Number(argument('minutes', '10'));
 const reportPath = argument('report');
+const staticDir = argument('static', '');
 const RATE_HZ = 160;
 const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
 
@@ -59,6 +65,14 @@ const context = await chromium.launchPersistentContext(userDataDir, {
   viewport: { width: 1366, height: 768 },
 });
 const page = await context.newPage();
+if (staticDir) {
+  await page.route((url) => url.pathname === '/' || url.pathname.startsWith('/static/'), (route) => {
+    const name = new URL(route.request().url()).pathname.replace(/^\/(static\/)?/, '') || 'index.html';
+    const file = path.join(staticDir, path.basename(name));
+    const types = { '.html': 'text/html', '.js': 'text/javascript', '.css': 'text/css' };
+    route.fulfill({ path: file, contentType: types[path.extname(file)] || 'application/octet-stream' });
+  });
+}
 const cdp = await context.newCDPSession(page);
 await cdp.send('Performance.enable');
 await cdp.send('Network.enable');
@@ -92,6 +106,7 @@ for (let minute = 1; minute <= minutes; minute++) {
     page_bytes_received: bytes - bytes0,
     session_samples: status.session.samples,
     points_drawn: Number(await page.evaluate(() => document.getElementById('raw-3d').dataset.points)),
+    load_average_1min: Number(os.loadavg()[0].toFixed(2)),
   };
   busy0 = busyNow;
   bytes0 = bytes;
@@ -103,4 +118,4 @@ await context.close();
 daemon.kill('SIGTERM');
 fs.rmSync(userDataDir, { recursive: true, force: true });
 fs.rmSync(stateDir, { recursive: true, force: true });
-fs.writeFileSync(reportPath, `${JSON.stringify({ rate_hz: RATE_HZ, rows }, null, 1)}\n`);
+fs.writeFileSync(reportPath, `${JSON.stringify({ rate_hz: RATE_HZ, static: staticDir || null, rows }, null, 1)}\n`);

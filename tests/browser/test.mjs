@@ -2,7 +2,7 @@
 // driven by playwright-core, against the real daemon on its simulator; axe-core (npm) checks
 // accessibility in every state (0 violations; the runs go to DIR/axe.json).
 //
-//   node test.mjs --magcald PATH --out DIR
+//   node test.mjs --magcald PATH --magcal-sim PATH --out DIR
 //
 // Part 1 (no token): the page loads and streams status; Start fills the coverage map while
 // collecting; the live fit updates, calibrates the cloud and says "ready to stop"; samples come
@@ -14,6 +14,10 @@
 // Part 3 (restart): the daemon stopped and started again with the page open — everything live is
 // marked stale at once, buttons disabled, retries back off, and all is live again afterwards.
 // Part 4 (cap=45): the guidance names the missing hemisphere in the sensor's terms.
+// Part 5 (device): the device panel shows GET /device, changes the rate (seen in the frames'
+// rate), is disabled while collecting, and runs the self-test: pass on the healthy simulator, fail
+// with the reason on a stuck axis, 501 on a QMC5883L and 504 from a frozen bridge said plainly;
+// axe in the light and the dark scheme.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
@@ -38,13 +42,14 @@ const EARLY_SAMPLES = 40;   // a session this short covers a few regions only (a
 function argument(name) {
   const index = process.argv.indexOf(`--${name}`);
   if (index < 0 || index + 1 >= process.argv.length) {
-    console.error(`usage: node test.mjs --magcald PATH --out DIR (missing --${name})`);
+    console.error(`usage: node test.mjs --magcald PATH --magcal-sim PATH --out DIR (missing --${name})`);
     process.exit(2);
   }
   return process.argv[index + 1];
 }
 
 const magcald = path.resolve(argument('magcald'));
+const magcalSim = path.resolve(argument('magcal-sim'));  // a bridge on a pty, for the frozen-bridge case
 const outDir = path.resolve(argument('out'));
 fs.mkdirSync(outDir, { recursive: true });
 
@@ -97,13 +102,13 @@ setTimeout(() => {
 // Starts magcald on its simulator. `again` ({port, stateDir} of a daemon that was stopped)
 // restarts it on the same port and state dir, as systemd would. Returns {base, port, stateDir,
 // stop(signal)}; stop() resolves once the process has exited.
-async function startDaemon(name, extraArgs = [], again = null, simExtra = '') {
+async function startDaemon(name, extraArgs = [], again = null, simExtra = '', device = null) {
   const stateDir = again ? again.stateDir : fs.mkdtempSync(path.join(os.tmpdir(), `magcal-browser-${name}-`));
   if (!again) cleanups.push(() => fs.rmSync(stateDir, { recursive: true, force: true }));
   const port = again ? again.port : await freePort();
   // gain=2: the HMC5883L's ±1.9 Ga range, at which the simulator reads an Earth-like field (28 µT),
   // so a good capture can pass every check.
-  const args = ['--device', `sim:rate=${SIM_RATE_HZ},gain=2${simExtra}`, '--listen', `127.0.0.1:${port}`,
+  const args = ['--device', device || `sim:rate=${SIM_RATE_HZ},gain=2${simExtra}`, '--listen', `127.0.0.1:${port}`,
                 '--state-dir', stateDir, ...extraArgs.map((a) => a.replace('{state}', stateDir))];
   const log = fs.openSync(path.join(outDir, `magcald-${name}${again ? '-again' : ''}.log`), 'w');
   const child = spawn(magcald, args, { stdio: ['ignore', log, log] });
@@ -245,15 +250,37 @@ async function checkResultMatches(page, result, tag) {
   return outcome;
 }
 
+// How many points the page draws of `samples` under a drawing cap: every stride-th sample, the
+// stride the smallest power of two that keeps at most `cap` (web/static/plots.js).
+function drawnPoints(samples, cap) {
+  let stride = 1;
+  while (Math.ceil(samples / stride) > cap) stride *= 2;
+  return Math.ceil(samples / stride);
+}
+
+// Each of the 8 plots, once scrolled into view (off-screen canvases are drawn when seen), draws
+// the thinned samples (or none in the calibrated views without a calibration).
 async function checkPlotPoints(page, samples, cap, withCalibrated, tag) {
-  const expected = Math.min(samples, cap);
-  const counts = await page.locator('canvas.plot3d, canvas.plot2d')
-                     .evaluateAll((els) => els.map((el) => [el.id, Number(el.dataset.points)]));
-  const wrong = counts.filter(([id, n]) => n !== (id.startsWith('cal') && !withCalibrated ? 0 : expected));
-  check(counts.length === 8 && wrong.length === 0,
+  const expected = drawnPoints(samples, cap);
+  const ids = await page.locator('canvas.plot3d, canvas.plot2d').evaluateAll((els) => els.map((el) => el.id));
+  const counts = [];
+  for (const id of ids) {
+    const want = id.startsWith('cal') && !withCalibrated ? 0 : expected;
+    await page.locator(`#${id}`).scrollIntoViewIfNeeded();
+    let n = NaN;
+    try {
+      await waitFor(`${id} to draw ${want} points`, async () => (n = Number(await data(page, `#${id}`, 'points'))) === want, 5000, 50);
+    } catch (_) {
+      // reported below with every count
+    }
+    counts.push([id, n, want]);
+  }
+  const wrong = counts.filter(([, n, want]) => n !== want);
+  check(ids.length === 8 && wrong.length === 0 && expected <= cap && (samples <= cap ? expected === samples : 2 * expected > cap),
         `${tag}: all 8 plots draw ${withCalibrated ? expected : `${expected} raw / 0 calibrated`} points ` +
             `(samples ${samples}, cap ${cap})`,
         JSON.stringify(counts));
+  await page.evaluate(() => window.scrollTo(0, 0));
 }
 
 // Reads the coverage canvas's pixels at each cell's center: lit (green) cells must be exactly
@@ -286,15 +313,24 @@ async function downloadText(page, selector) {
 // if given, runs once when a third of the samples are in.
 async function collectAndStop(page, base, headers, minSamples, tag, whileCollecting = null) {
   await page.fill('#label', `browser ${tag}`);
+  // Every hit count the map shows, recorded in the page as it changes (a check that runs while
+  // collecting would otherwise keep this loop from seeing the map fill).
+  await page.evaluate(() => {
+    const map = document.getElementById('coverage');
+    window.magcalHits = [Number(map.dataset.hit)];
+    new MutationObserver(() => window.magcalHits.push(Number(map.dataset.hit)))
+        .observe(map, { attributes: true, attributeFilter: ['data-hit'] });
+  });
   await page.click('#start');
   await waitFor('state collecting', async () => (await text(page, '#state')) === 'collecting');
   check(true, `${tag}: Start from the page began collecting`);
+  await page.evaluate(() => {
+    window.magcalHits = [Number(document.getElementById('coverage').dataset.hit)];
+  });
 
   // The coverage map fills while collecting: sample the page's hit count as samples land.
-  const hits = [];
   let midwayDone = !whileCollecting;
   await waitFor(`${minSamples} samples`, async () => {
-    hits.push(Number(await data(page, '#coverage', 'hit')));
     const samples = Number(await text(page, '#samples'));
     if (!midwayDone && samples >= minSamples / 3) {
       midwayDone = true;
@@ -302,6 +338,7 @@ async function collectAndStop(page, base, headers, minSamples, tag, whileCollect
     }
     return samples >= minSamples;
   }, 60000, 250);
+  const hits = await page.evaluate(() => window.magcalHits);
   // Not strictly monotonic: the daemon re-bins every sample around its moving center estimate,
   // so early on a region can drop out again. Overall the map must fill, in several steps.
   check(hits[hits.length - 1] >= hits[0] + 10 && new Set(hits).size >= 3,
@@ -468,10 +505,11 @@ async function openBrowser() {
 
 // Collects page errors, console errors and requests leaving the rig. `allowRefused`: the
 // browser's own console lines for a daemon that is down (the restart part) are expected.
-function watchPage(page, tag, allowRefused = false) {
+// `statuses`: the HTTP error statuses the part provokes on purpose (the browser logs each).
+function watchPage(page, tag, allowRefused = false, statuses = '401|404|409') {
   const problems = [];
-  const expected = allowRefused ? /status of (401|404|409)|net::ERR_(CONNECTION_REFUSED|CONNECTION_RESET|EMPTY_RESPONSE|INCOMPLETE_CHUNKED_ENCODING)/
-                                : /status of (401|404|409)/;
+  const expected = new RegExp(`status of (${statuses})` +
+                              (allowRefused ? '|net::ERR_(CONNECTION_REFUSED|CONNECTION_RESET|EMPTY_RESPONSE|INCOMPLETE_CHUNKED_ENCODING)' : ''));
   page.on('pageerror', (error) => problems.push(`${tag} page error: ${error.message}`));
   page.on('console', (message) => {
     if (message.type() === 'error' && !expected.test(message.text())) {
@@ -682,12 +720,229 @@ async function partGuidance(context) {
   const marker = (await data(page, '#coverage', 'marker')).split(',').map(Number);
   check(now.length === 3 && now[2] > 0.4 && marker.length === 2 && marker[1] > 0.4,
         `guidance: the current direction (glyph ${now.join(', ')}, map marker lon ${marker[0]}°, z ${marker[1]}) is inside the cap`);
+  // The glyphs draw the sensor turned into its pose: a rotation that puts the field's direction
+  // in the sensor's axes onto the room's field (down and north). The field points down, so with
+  // +Z along it (inside the cap) the chip face is down, and with −Z along it (wanted) it is up.
+  const poses = {};
+  for (const id of ['glyph-now', 'glyph-want']) {
+    poses[id] = await page.locator(`#${id}`).evaluate((el) => {
+      const R = el.dataset.pose.split(';').map((row) => row.split(' ').map(Number));
+      const d = el.dataset.direction.split(',').map(Number);
+      const f = el.dataset.field.split(',').map(Number);
+      const times = (p) => R.map((row) => row[0] * p[0] + row[1] * p[1] + row[2] * p[2]);
+      const q = times(d);
+      const det = R[0][0] * (R[1][1] * R[2][2] - R[1][2] * R[2][1]) - R[0][1] * (R[1][0] * R[2][2] - R[1][2] * R[2][0]) +
+                  R[0][2] * (R[1][0] * R[2][1] - R[1][1] * R[2][0]);
+      const orthogonal = [0, 1, 2].every((i) => [0, 1, 2].every((j) =>
+        Math.abs(R[i][0] * R[j][0] + R[i][1] * R[j][1] + R[i][2] * R[j][2] - (i === j ? 1 : 0)) < 1e-3));
+      return { miss: Math.hypot(q[0] - f[0], q[1] - f[1], q[2] - f[2]), det, orthogonal, faceZ: times([0, 0, 1])[2], fieldZ: f[2] };
+    });
+  }
+  const [pn, pw] = [poses['glyph-now'], poses['glyph-want']];
+  check([pn, pw].every((p) => p.orthogonal && Math.abs(p.det - 1) < 1e-3 && p.miss < 0.01) && pn.fieldZ < 0 &&
+            pn.faceZ < 0 && pw.faceZ > 0,
+        `guidance: the glyphs show the sensor turned into its pose (chip face ${pn.faceZ.toFixed(2)} now, ` +
+            `${pw.faceZ.toFixed(2)} wanted, in z of the room)`, JSON.stringify(poses));
   await page.screenshot({ path: path.join(outDir, 'browser-guidance.png') });
   await checkAxe(page, 'guidance for a 45° cap');
   await page.click('#stop');
   await waitFor('stopped', async () => (await text(page, '#state')) === 'stopped');
   check(problems.length === 0, 'guidance: no page errors or requests leaving the rig', problems.join('; '));
   await page.close();
+}
+
+// ------------------------------------------------------------------ part 5: the device panel
+
+// What GET /device says, read by the test itself (the page's panel must show the same).
+async function deviceNow(base) {
+  return waitFor('GET /device', async () => {
+    const response = await fetch(`${base}/device`);
+    return response.ok ? response.json() : null;
+  }, 20000, 200);
+}
+
+async function selectOptions(page, selector) {
+  return page.locator(`${selector} option`).evaluateAll((options) => options.map((o) => o.value));
+}
+
+// The panel on a page: waits until it shows the chip GET /device names.
+async function openDevicePage(context, base, tag, statuses) {
+  const page = await context.newPage();
+  const problems = watchPage(page, tag, false, statuses);
+  await page.goto(`${base}/`);
+  await waitFor('the live stream', async () => (await data(page, 'body', 'connection')) === 'live');
+  const device = await deviceNow(base);
+  await waitFor('the device panel', async () => (await page.locator('#device-chip').count()) > 0 &&
+                                              (await text(page, '#device-chip')) === device.chip, 20000);
+  return { page, problems, device };
+}
+
+// Runs the self-test from the page; returns the daemon's reply (as the page received it).
+async function selfTestFromPage(page) {
+  const [response] = await Promise.all([
+    page.waitForResponse((r) => new URL(r.url()).pathname === '/selftest', { timeout: 20000 }),
+    page.click('#selftest'),
+  ]);
+  return { status: response.status(), body: await response.json() };
+}
+
+// The rate and range controls offer exactly the chip's values, a rate changed from the page
+// reaches the frames (the session's measured rate in /status), the controls are disabled while a
+// session collects (a 409 forced through says so), and the self-test passes on the healthy
+// simulator, fails with its reason on a stuck axis, is a plain "not supported" on a QMC5883L
+// and a plain "did not answer" when the bridge is frozen (504).
+async function partDevice(context) {
+  const { base } = await startDaemon('device', [], null, ',rate=75');
+  const { page, problems, device } = await openDevicePage(context, base, 'device', '401|404|409');
+  const shown = {
+    firmware: await text(page, '#device-firmware'),
+    chip_id: await text(page, '#device-chip-id'),
+    rate: await text(page, '#device-rate-hz'),
+    range: await text(page, '#device-range-now'),
+  };
+  check(shown.firmware === device.firmware && shown.chip_id === device.chip_id &&
+            shown.rate === `${device.rate_hz} Hz` && shown.range.includes(`±${device.range_ga} G`) &&
+            shown.range.includes(`code ${device.range}`),
+        `device: the panel shows GET /device (firmware ${shown.firmware}, ${device.chip} ${shown.chip_id}, ` +
+            `${shown.rate}, ${shown.range})`, JSON.stringify({ shown, device }));
+  const rates = await selectOptions(page, '#device-rate');
+  const ranges = await selectOptions(page, '#device-range');
+  check(JSON.stringify(rates) === JSON.stringify(device.supported.rates_hz.map(String)) &&
+            JSON.stringify(ranges) === JSON.stringify(device.supported.ranges.map((r) => String(r.range))),
+        `device: the controls offer only the chip's values (rates ${rates.join(', ')} Hz; range codes ${ranges.join(', ')})`);
+  await checkAxe(page, 'device panel, idle');
+  await page.emulateMedia({ colorScheme: 'dark' });
+  check(await page.evaluate(() => matchMedia('(prefers-color-scheme: dark)').matches), 'device: the dark scheme is emulated');
+  await checkAxe(page, 'device panel, idle, dark scheme');
+  await page.emulateMedia({ colorScheme: 'light' });
+
+  // The fastest rate the chip has, which is not the one it runs at.
+  const newRate = Math.max(...device.supported.rates_hz);
+  check(newRate !== device.rate_hz, `device: ${newRate} Hz differs from the rate now (${device.rate_hz} Hz)`);
+  await page.selectOption('#device-rate', String(newRate));
+  await page.click('#device-apply');
+  await waitFor('the new rate on the panel', async () => (await text(page, '#device-rate-hz')) === `${newRate} Hz`);
+  check((await deviceNow(base)).rate_hz === newRate && await page.locator('#device-message').isHidden(),
+        `device: Apply set the rate to ${newRate} Hz (GET /device agrees)`);
+  check(await page.evaluate(() => document.activeElement && document.activeElement.id) === 'device-apply',
+        'device: the focus stays on Apply after its request');
+
+  await page.click('#start');
+  await waitFor('collecting', async () => (await text(page, '#state')) === 'collecting');
+  // The frames' rate as the daemon measures it: within 15 % of the new rate, far from the old.
+  const measured = await waitFor(`the session's rate near ${newRate} Hz`, async () => {
+    const session = (await apiJson(base, '/status')).session;
+    return session && session.samples >= newRate && Math.abs(session.rate_hz - newRate) < 0.15 * newRate ? session : null;
+  }, 30000, 250);
+  check(Math.abs(measured.rate_hz - device.rate_hz) > 0.15 * newRate,
+        `device: the new rate reaches the frames (/status session.rate_hz ${measured.rate_hz.toFixed(1)} Hz ` +
+            `after ${measured.samples} samples; it was ${device.rate_hz} Hz)`);
+
+  const disabled = await page.locator('#device-rate, #device-range, #device-apply').evaluateAll((els) => els.map((el) => el.disabled));
+  const note = await text(page, '#device-note');
+  check(disabled.every(Boolean) && /collecting/.test(note),
+        `device: while a session collects the rate and range controls are disabled ("${note}")`);
+  // Forced through (as a second tab could): the daemon's 409 is shown as such.
+  await page.evaluate((rate) => {
+    for (const id of ['device-rate', 'device-apply']) document.getElementById(id).disabled = false;
+    document.getElementById('device-rate').value = String(rate);
+    document.getElementById('device-apply').click();
+  }, device.rate_hz);
+  await waitFor('the 409 on the panel', async () => (await data(page, '#device-message', 'code')) === 'COLLECTING', 10000);
+  const conflict = await text(page, '#device-message');
+  check(/session is collecting/.test(conflict) && /Stop it first/.test(conflict),
+        `device: a change while collecting shows the 409 ("${conflict}")`);
+
+  const healthy = await selfTestFromPage(page);
+  await waitFor('the self-test on the panel', async () => (await text(page, '#selftest-verdict')) !== 'running…' &&
+                                                        !(await page.locator('#selftest-result').isHidden()));
+  const readings = {};
+  for (const axis of ['x', 'y', 'z']) {
+    readings[axis] = [Number(await text(page, `#selftest-pos-${axis}`)), Number(await text(page, `#selftest-neg-${axis}`))];
+  }
+  const caption = await text(page, '#selftest-table caption');
+  const sameReadings = ['x', 'y', 'z'].every((a) => readings[a][0] === healthy.body.positive_bias[a] &&
+                                                     readings[a][1] === healthy.body.negative_bias[a]);
+  check(healthy.status === 200 && healthy.body.pass === true && await data(page, '#selftest-verdict', 'pass') === 'true' &&
+            await text(page, '#selftest-verdict') === 'pass' && sameReadings &&
+            caption.includes(`${healthy.body.limits.low}..${healthy.body.limits.high}`) &&
+            await page.locator('#selftest-reasons li').count() === 0,
+        `device: the self-test passes on the healthy simulator, shown with its readings ` +
+            `(+ ${['x', 'y', 'z'].map((a) => readings[a][0]).join(', ')}; − ${['x', 'y', 'z'].map((a) => readings[a][1]).join(', ')}) ` +
+            `and limits ${healthy.body.limits.low}..${healthy.body.limits.high} ${healthy.body.limits.units}`,
+        JSON.stringify({ readings, caption, reply: healthy.body }));
+  await checkAxe(page, 'device panel, collecting, self-test passed');
+  await page.emulateMedia({ colorScheme: 'dark' });
+  await checkAxe(page, 'device panel, collecting, self-test passed, dark scheme');
+  await page.screenshot({ path: path.join(outDir, 'browser-device-dark.png') });
+  await page.emulateMedia({ colorScheme: 'light' });
+  await page.click('#stop');
+  await waitFor('stopped', async () => (await text(page, '#state')) === 'stopped');
+  await waitFor('the controls again', async () => !(await page.locator('#device-apply').isDisabled()));
+  check(true, 'device: after Stop the rate and range can be changed again');
+  check(problems.length === 0, 'device: no page errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+
+  // A failing sensor: the y axis stuck.
+  const stuck = await startDaemon('stuck', [], null, ',rate=75,stuck=y');
+  const broken = await openDevicePage(context, stuck.base, 'stuck', '401|404|409');
+  const failed = await selfTestFromPage(broken.page);
+  await waitFor('the failed self-test on the panel', async () => (await text(broken.page, '#selftest-verdict')) === 'FAIL');
+  const reasons = await broken.page.locator('#selftest-reasons li').allTextContents();
+  const outside = await broken.page.locator('#selftest-table td[data-inside="false"]').evaluateAll((tds) => tds.map((td) => td.id));
+  check(failed.body.pass === false && reasons.length > 0 && JSON.stringify(reasons) === JSON.stringify(failed.body.reasons) &&
+            reasons.some((r) => r.startsWith('y ')) && outside.includes('selftest-pos-y') && outside.includes('selftest-neg-y'),
+        `device: a stuck y axis fails the self-test with the reason on the page ("${reasons.join('; ')}")`,
+        JSON.stringify({ reasons, outside, reply: failed.body }));
+  await checkAxe(broken.page, 'device panel, self-test failed');
+  check(broken.problems.length === 0, 'device, stuck: no page errors', broken.problems.join('; '));
+  await broken.page.close();
+  await stuck.stop();
+
+  // A QMC5883L: its own rates, and no self-test (501), said plainly.
+  const qmc = await startDaemon('qmc', [], null, ',chip=qmc5883l,gain=0,rate=50');
+  const q = await openDevicePage(context, qmc.base, 'qmc', '401|404|409|501');
+  const qRates = await selectOptions(q.page, '#device-rate');
+  check(JSON.stringify(qRates) === JSON.stringify(q.device.supported.rates_hz.map(String)) &&
+            JSON.stringify(qRates) !== JSON.stringify(rates),
+        `device, qmc5883l: the rate control offers its own rates (${qRates.join(', ')} Hz)`);
+  const unsupported = await selfTestFromPage(q.page);
+  await waitFor('the 501 on the panel', async () => (await data(q.page, '#device-message', 'code')) === 'NOT_SUPPORTED');
+  const plain = await text(q.page, '#device-message');
+  check(unsupported.status === 501 && plain.startsWith('self-test: Not supported by this device.') && plain.includes('qmc5883l'),
+        `device, qmc5883l: the self-test's 501 is a plain message ("${plain}")`);
+  check(q.problems.length === 0, 'device, qmc5883l: no page errors', q.problems.join('; '));
+  await q.page.close();
+  await qmc.stop();
+
+  // A bridge that stops answering: magcal-sim on a pty, frozen with SIGSTOP after it identified.
+  const sim = spawn(magcalSim, ['--pty', '--rate', '75', '--gain', '2'], { stdio: ['ignore', 'pipe', 'ignore'] });
+  daemons.push(sim);
+  cleanups.push(() => {
+    sim.kill('SIGCONT');
+    sim.kill('SIGTERM');
+  });
+  const ptyPath = await new Promise((resolve, reject) => {
+    let out = '';
+    sim.stdout.on('data', (chunk) => {
+      out += chunk;
+      if (out.includes('\n')) resolve(out.split('\n')[0].trim());
+    });
+    sim.on('exit', (code) => reject(new Error(`magcal-sim exited (${code}) before naming its pty`)));
+  });
+  const frozen = await startDaemon('frozen', [], null, '', ptyPath);
+  await waitFor('the bridge identified', async () => (await apiJson(frozen.base, '/status')).device.bridge !== null, 20000, 200);
+  const f = await openDevicePage(context, frozen.base, 'frozen', '401|404|409|504');
+  sim.kill('SIGSTOP');
+  const timedOut = await selfTestFromPage(f.page);
+  await waitFor('the 504 on the panel', async () => (await data(f.page, '#device-message', 'code')) === 'BRIDGE_TIMEOUT');
+  const late = await text(f.page, '#device-message');
+  check(timedOut.status === 504 && late.startsWith('self-test: The bridge did not answer in time'),
+        `device: a bridge that does not answer gives a plain message ("${late}")`);
+  sim.kill('SIGCONT');
+  check(f.problems.length === 0, 'device, frozen bridge: no page errors', f.problems.join('; '));
+  await f.page.close();
+  await frozen.stop();
 }
 
 // ------------------------------------------------------------------ part 3: daemon restart
@@ -824,6 +1079,7 @@ try {
   await partOpen(context);
   await partRestart(context);
   await partGuidance(context);
+  await partDevice(context);
   await partToken(context);
 } catch (error) {
   failed = true;
