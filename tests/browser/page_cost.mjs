@@ -86,18 +86,25 @@ const started = await fetch(`${base}/start`, { method: 'POST', headers: { 'Conte
                                                 body: JSON.stringify({ label: 'page cost' }) });
 if (started.status !== 201) throw new Error(`POST /start: ${started.status}`);
 
-const busy = async () => {
+// Seconds the renderer's main thread spent: in all tasks, and of that in script, style and
+// layout (DevTools' own breakdown; the rest is mostly paint and the canvas).
+const PARTS = { TaskDuration: 'task', ScriptDuration: 'script', RecalcStyleDuration: 'style', LayoutDuration: 'layout' };
+const busyParts = async () => {
   const { metrics } = await cdp.send('Performance.getMetrics');
-  return metrics.find((m) => m.name === 'TaskDuration').value;
+  const out = {};
+  for (const [name, key] of Object.entries(PARTS)) out[key] = metrics.find((m) => m.name === name).value;
+  return out;
 };
 const rows = [];
-let busy0 = await busy();
+let parts0 = await busyParts();
+let busy0 = parts0.task;
 let bytes0 = bytes;
 const wall0 = Date.now();
 let lastWall = wall0;
 for (let minute = 1; minute <= minutes; minute++) {
   await sleep(Math.max(0, wall0 + 60000 * minute - Date.now()));
-  const busyNow = await busy();
+  const partsNow = await busyParts();
+  const busyNow = partsNow.task;
   const wall = Date.now();
   const status = await (await fetch(`${base}/status`)).json();
   const row = {
@@ -107,7 +114,12 @@ for (let minute = 1; minute <= minutes; minute++) {
     session_samples: status.session.samples,
     points_drawn: Number(await page.evaluate(() => document.getElementById('raw-3d').dataset.points)),
     load_average_1min: Number(os.loadavg()[0].toFixed(2)),
+    percent_in: Object.fromEntries(['script', 'style', 'layout'].map((k) =>
+      [k, Number((100 * (partsNow[k] - parts0[k]) / ((wall - lastWall) / 1000)).toFixed(2))])),
+    full_draws_raw_xy: Number(await page.evaluate(() => document.getElementById('raw-xy').dataset.fullDraws || 0)),
+    appends_raw_xy: Number(await page.evaluate(() => document.getElementById('raw-xy').dataset.appends || 0)),
   };
+  parts0 = partsNow;
   busy0 = busyNow;
   bytes0 = bytes;
   lastWall = wall;

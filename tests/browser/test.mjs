@@ -283,6 +283,33 @@ async function checkPlotPoints(page, samples, cap, withCalibrated, tag) {
   await page.evaluate(() => window.scrollTo(0, 0));
 }
 
+// New samples are drawn onto the kept canvas; what that leaves must be what drawing the whole
+// plot afresh gives. A resize there and back makes the page draw every plot afresh (the 2-D
+// projections paint every point in one colour, so the order of drawing cannot show).
+async function checkIncrementalDrawing(page) {
+  const ids = ['raw-xy', 'raw-yz', 'raw-xz', 'cal-xy'];
+  const snap = () => page.evaluate((list) => list.map((id) => {
+    const canvas = document.getElementById(id);
+    return { id, image: canvas.toDataURL(), full: Number(canvas.dataset.fullDraws || 0),
+             appends: Number(canvas.dataset.appends || 0) };
+  }), ids);
+  await page.locator('#raw-xy').scrollIntoViewIfNeeded();
+  const kept = await snap();
+  const viewport = page.viewportSize();
+  await page.setViewportSize({ width: viewport.width - 40, height: viewport.height });
+  await waitFor('a full redraw at the narrower size', async () => (await snap()).every((s, i) => s.full > kept[i].full), 10000);
+  const narrow = await snap();
+  await page.setViewportSize(viewport);
+  await waitFor('a full redraw at the first size', async () => (await snap()).every((s, i) => s.full > narrow[i].full), 10000);
+  const fresh = await snap();
+  const differ = fresh.filter((s, i) => s.image !== kept[i].image).map((s) => s.id);
+  check(differ.length === 0,
+        `plots: drawing new points onto the kept canvas gives the same pixels as drawing afresh ` +
+            `(${kept.map((s) => `${s.id}: ${s.full} full draws, ${s.appends} appends`).join('; ')})`,
+        `differ: ${differ.join(', ')}`);
+  await page.evaluate(() => window.scrollTo(0, 0));
+}
+
 // Reads the coverage canvas's pixels at each cell's center: lit (green) cells must be exactly
 // the regions marked hit in the status.
 async function litCells(page) {
@@ -551,6 +578,7 @@ async function partOpen(context) {
   check((await data(page, '#figure-card', 'calibration')).startsWith('live '),
         `open, before fit: the calibrated plots use the live fit (${await data(page, '#figure-card', 'calibration')})`);
   await checkPlotPoints(page, samples, PART1_CAP, true, 'open, before fit');
+  await checkIncrementalDrawing(page);
 
   const result = await fitAndCompare(page, base, {}, 'full', 'upper', 'open');
   await waitFor('the calibrated plots', async () => Number(await data(page, '#cal-3d', 'points')) > 0);

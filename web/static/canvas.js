@@ -19,11 +19,12 @@ export function prepare(canvas) {
   return ctx;
 }
 
-// The context of a canvas drawn before, to draw more onto it (nothing cleared), or null when its
-// size changed since (then it must be drawn again from prepare()).
+// The context of a canvas drawn before, to draw more onto it (nothing cleared), or null when it
+// was never drawn or its pixel ratio changed. Its CSS size is not read here (that would force a
+// layout on every call): the caller redraws from prepare() when a ResizeObserver says it changed.
 export function keep(canvas) {
   const logical = canvas.logical;
-  if (!logical || canvas.clientWidth !== logical.width || canvas.clientHeight !== logical.height) return null;
+  if (!logical) return null;
   const ratio = window.devicePixelRatio || 1;
   if (canvas.width !== Math.round(logical.width * ratio) || canvas.height !== Math.round(logical.height * ratio)) return null;
   const ctx = canvas.getContext('2d');

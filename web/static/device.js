@@ -114,10 +114,15 @@ function render() {
   $('device-facts').innerHTML = facts.map(([name, id, value]) =>
     `<dt>${name}</dt><dd id="${id}">${escapeHtml(String(value))}</dd>`).join('');
   const supported = device.supported || { rates_hz: [], ranges: [] };
-  fillSelect($('device-rate'), supported.rates_hz.map((hz) => [String(hz), `${hz} Hz`]), String(device.rate_hz));
-  fillSelect($('device-range'), supported.ranges.map((r) =>
-    [String(r.range), typeof r.range_ga === 'number' ? `±${r.range_ga} G (code ${r.range})` : `code ${r.range}`]),
-  String(device.range));
+  // A setting the chip's tables lack (a simulator paced at another rate) is shown as it is, so
+  // the control never claims one the bridge is not at; choosing it changes nothing.
+  const rates = supported.rates_hz.map((hz) => [String(hz), `${hz} Hz`]);
+  if (!supported.rates_hz.includes(device.rate_hz)) rates.unshift([String(device.rate_hz), `${device.rate_hz} Hz (now)`]);
+  fillSelect($('device-rate'), rates, String(device.rate_hz));
+  const ranges = supported.ranges.map((r) =>
+    [String(r.range), typeof r.range_ga === 'number' ? `±${r.range_ga} G (code ${r.range})` : `code ${r.range}`]);
+  if (!supported.ranges.some((r) => r.range === device.range)) ranges.unshift([String(device.range), `code ${device.range} (now)`]);
+  fillSelect($('device-range'), ranges, String(device.range));
   renderControls();
 }
 

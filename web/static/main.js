@@ -20,7 +20,7 @@ import * as result from './result.js';
 import * as samples from './samples.js';
 import { wireDownloads } from './exports.js';
 import { renderVerification } from './verify.js';
-import { renderButtons, renderConnection, renderStatus } from './state.js';
+import { renderButtons, renderConnection, renderStatus, wireCounters } from './state.js';
 import { runEvents } from './stream.js';
 
 let lastStatus = null;
@@ -29,10 +29,37 @@ let busy = false;  // a POST is in flight: buttons stay disabled
 let statusCount = 0;
 let reconnectedPending = false;  // the next status is the first after the stream came back
 
+// /events sends four statuses a second; the page shows at most two. Each render changes text
+// (the sample count at least), and every change costs the browser a frame: style, layout, paint
+// and commit, most of the page's CPU once the plots draw only what is new. A change of state,
+// session or result is shown at once.
+const RENDER_EVERY_MS = 500;
+let renderedAt = 0;
+let renderedKey = '';
+let renderTimer = 0;
+
 function onStatus(status) {
   lastStatus = status;
   statusCount += 1;
   document.body.dataset.statusCount = String(statusCount);
+  const key = `${status.state} ${status.session ? status.session.id : ''} ` +
+              `${status.latest_result ? status.latest_result.result_seq : ''}`;
+  const wait = renderedAt + RENDER_EVERY_MS - Date.now();
+  if (key !== renderedKey || wait <= 0 || reconnectedPending) {
+    clearTimeout(renderTimer);
+    renderTimer = 0;
+    renderedKey = key;
+    render(status);
+  } else if (!renderTimer) {
+    renderTimer = setTimeout(() => {
+      renderTimer = 0;
+      render(lastStatus);
+    }, wait);
+  }
+}
+
+function render(status) {
+  renderedAt = Date.now();
   document.body.dataset.state = status.state || '';
   renderStatus(status);
   live.onStatus(status);
@@ -83,6 +110,10 @@ function currentDirection(status, calibration) {
 
 function onConnection(conn) {
   reachable = conn.state === 'live';
+  if (!reachable) {
+    clearTimeout(renderTimer);  // nothing from before the drop is shown after it
+    renderTimer = 0;
+  }
   if (conn.reconnected) reconnectedPending = true;
   renderConnection(conn);
   renderButtons(lastStatus, reachable, busy);
@@ -148,6 +179,7 @@ function wireButtons() {
 }
 
 wireButtons();
+wireCounters();
 device.wireDevice();
 initPlots(drawCoverage);
 drawCoverage();

@@ -189,8 +189,11 @@ function looksSame(old, next) {
   const calFrame = panels.cal.frame;
   if (!rawFrame || !calFrame || panels.cal.n === 0) return false;
   const px = (frame, key) => {
-    const smallest = Math.min(...CANVASES.filter((c) => c.panel === key)
-                                       .map((c) => Math.min($(c.id).clientWidth, $(c.id).clientHeight) || 100));
+    // Sizes as last drawn (reading clientWidth here would force a layout).
+    const smallest = Math.min(...CANVASES.filter((c) => c.panel === key).map((c) => {
+      const logical = $(c.id).logical;
+      return logical ? Math.min(logical.width, logical.height) : 100;
+    }));
     return frame.half / Math.max(10, smallest / 2 - 14);
   };
   let move = 0;
@@ -314,8 +317,11 @@ function drawDue() {
       from = 0;
       c.drawn = 0;
       if (!ctx) continue;
+      canvas.dataset.fullDraws = String(Number(canvas.dataset.fullDraws || 0) + 1);
       if (c.kind === '3d') background3d(ctx, canvas, panel, c.panel);
       else background2d(ctx, canvas, panel, c.a, c.b, c.panel);
+    } else {
+      canvas.dataset.appends = String(Number(canvas.dataset.appends || 0) + 1);
     }
     if (c.kind === '3d') points3d(ctx, canvas, panel, from);
     else points2d(ctx, canvas, panel, c.a, c.b, from);

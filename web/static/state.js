@@ -4,6 +4,10 @@
 // banner says since when, and the buttons are disabled.
 import { $, clockTime, escapeHtml, setText } from './format.js';
 
+export function wireCounters() {
+  $('counters').parentElement.addEventListener('toggle', () => renderCounters(lastCounters));
+}
+
 export function renderStatus(status) {
   setText('version', status.version ? `v${status.version}` : '');
   renderDevice(status.device || {});
@@ -45,8 +49,13 @@ function frameAge(age) {
   return age < FRESH_S ? `under ${FRESH_S} s ago` : `${age.toFixed(1)} s ago`;
 }
 
+// Rebuilt only while its <details> is open (the counters change with every status; a closed
+// list is brought up to date when it is opened).
+let lastCounters = {};
 function renderCounters(counters) {
+  lastCounters = counters;
   const list = $('counters');
+  if (!list.parentElement.open) return;
   const html = Object.entries(counters)
                    .map(([name, value]) => `<dt>${escapeHtml(name.replaceAll('_', ' '))}</dt><dd id="counter-${escapeHtml(name)}">${Number(value)}</dd>`)
                    .join('');
