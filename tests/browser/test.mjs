@@ -630,6 +630,7 @@ async function partOpen(context) {
   await page.fill('#export-orient', '0');
 
   await checkAxe(page, 'result shown');
+  await page.evaluate(() => window.scrollTo(0, 0));
   await page.screenshot({ path: path.join(outDir, 'browser-page.png') });
   await page.screenshot({ path: path.join(outDir, 'browser-page-full.png'), fullPage: true });
   await page.setViewportSize({ width: 390, height: 844 });
@@ -900,6 +901,9 @@ async function partDevice(context) {
             `and limits ${healthy.body.limits.low}..${healthy.body.limits.high} ${healthy.body.limits.units}`,
         JSON.stringify({ readings, caption, reply: healthy.body }));
   await checkAxe(page, 'device panel, collecting, self-test passed');
+  // The first screen while collecting, with the self-test's result (the README's screenshot).
+  await page.evaluate(() => window.scrollTo(0, 0));
+  await page.screenshot({ path: path.join(outDir, 'browser-collecting.png') });
   await page.emulateMedia({ colorScheme: 'dark' });
   await checkAxe(page, 'device panel, collecting, self-test passed, dark scheme');
   await page.screenshot({ path: path.join(outDir, 'browser-device-dark.png') });
@@ -907,7 +911,8 @@ async function partDevice(context) {
   await page.click('#stop');
   await waitFor('stopped', async () => (await text(page, '#state')) === 'stopped');
   await waitFor('the controls again', async () => !(await page.locator('#device-apply').isDisabled()));
-  check(true, 'device: after Stop the rate and range can be changed again');
+  check(await page.locator('#device-message').isHidden(),
+        'device: after Stop the rate and range can be changed again, and the 409 message is gone');
   check(problems.length === 0, 'device: no page errors or requests leaving the rig', problems.join('; '));
   await page.close();
 

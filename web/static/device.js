@@ -63,6 +63,8 @@ export function onStatus(status) {
       render();
     }
   }
+  // "A session is collecting" stops being true when it stops.
+  if (!view.collecting && $('device-message').dataset.code === 'COLLECTING') say('', null);
   renderControls();
 }
 
