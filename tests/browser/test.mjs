@@ -1,6 +1,7 @@
 // Browser test of the page magcald serves: Debian's Chromium (/usr/bin/chromium, headless)
 // driven by playwright-core, against the real daemon on its simulator; axe-core (npm) checks
-// accessibility in every state (0 violations; the runs go to DIR/axe.json).
+// accessibility in every state, in the light and the dark scheme (0 violations; the runs go to
+// DIR/axe.json).
 //
 //   node test.mjs --magcald PATH --magcal-sim PATH --out DIR
 //
@@ -168,16 +169,24 @@ function csvRows(text) {
 
 // ------------------------------------------------------------------ page helpers
 
-// axe-core's WCAG 2 A/AA rules on the page as it is now: 0 violations.
+// axe-core's WCAG 2 A/AA rules on the page as it is now, in the light and the dark colour scheme
+// (emulated prefers-color-scheme): 0 violations in each.
 async function checkAxe(page, state) {
   if (!(await page.evaluate(() => typeof window.axe === 'object'))) await page.evaluate(`${AXE_SOURCE}\n;0`);
-  const violations = await page.evaluate(async () => {
-    const outcome = await window.axe.run(document, { resultTypes: ['violations'],
-                                                     runOnly: { type: 'tag', values: ['wcag2a', 'wcag2aa', 'wcag21aa', 'best-practice'] } });
-    return outcome.violations.map((v) => ({ id: v.id, impact: v.impact, nodes: v.nodes.slice(0, 4).map((n) => `${n.target.join(' ')}: ${n.failureSummary}`) }));
-  });
-  axeRuns.push({ state, violations });
-  check(violations.length === 0, `axe: 0 violations — ${state}`, JSON.stringify(violations, null, 1));
+  for (const scheme of ['light', 'dark']) {
+    await page.emulateMedia({ colorScheme: scheme });
+    if (!(await page.evaluate((s) => matchMedia(`(prefers-color-scheme: ${s})`).matches, scheme))) {
+      throw new Error(`the ${scheme} scheme did not take`);
+    }
+    const violations = await page.evaluate(async () => {
+      const outcome = await window.axe.run(document, { resultTypes: ['violations'],
+                                                       runOnly: { type: 'tag', values: ['wcag2a', 'wcag2aa', 'wcag21aa', 'best-practice'] } });
+      return outcome.violations.map((v) => ({ id: v.id, impact: v.impact, nodes: v.nodes.slice(0, 8).map((n) => `${n.target.join(' ')}: ${n.failureSummary}`) }));
+    });
+    axeRuns.push({ state, scheme, violations });
+    check(violations.length === 0, `axe: 0 violations — ${state} (${scheme} scheme)`, JSON.stringify(violations, null, 1));
+  }
+  await page.emulateMedia({ colorScheme: 'light' });
 }
 
 const text = (page, selector) => page.locator(selector).first().textContent();
@@ -840,10 +849,6 @@ async function partDevice(context) {
             JSON.stringify(ranges) === JSON.stringify(device.supported.ranges.map((r) => String(r.range))),
         `device: the controls offer only the chip's values (rates ${rates.join(', ')} Hz; range codes ${ranges.join(', ')})`);
   await checkAxe(page, 'device panel, idle');
-  await page.emulateMedia({ colorScheme: 'dark' });
-  check(await page.evaluate(() => matchMedia('(prefers-color-scheme: dark)').matches), 'device: the dark scheme is emulated');
-  await checkAxe(page, 'device panel, idle, dark scheme');
-  await page.emulateMedia({ colorScheme: 'light' });
 
   // The fastest rate the chip has, which is not the one it runs at.
   const newRate = Math.max(...device.supported.rates_hz);
@@ -905,7 +910,6 @@ async function partDevice(context) {
   await page.evaluate(() => window.scrollTo(0, 0));
   await page.screenshot({ path: path.join(outDir, 'browser-collecting.png') });
   await page.emulateMedia({ colorScheme: 'dark' });
-  await checkAxe(page, 'device panel, collecting, self-test passed, dark scheme');
   await page.screenshot({ path: path.join(outDir, 'browser-device-dark.png') });
   await page.emulateMedia({ colorScheme: 'light' });
   await page.click('#stop');
