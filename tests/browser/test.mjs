@@ -759,8 +759,10 @@ async function partGuidance(context) {
   check(now.length === 3 && now[2] > 0.4 && marker.length === 2 && marker[1] > 0.4,
         `guidance: the current direction (glyph ${now.join(', ')}, map marker lon ${marker[0]}°, z ${marker[1]}) is inside the cap`);
   // The glyphs draw the sensor turned into its pose: a rotation that puts the field's direction
-  // in the sensor's axes onto the room's field (down and north). The field points down, so with
-  // +Z along it (inside the cap) the chip face is down, and with −Z along it (wanted) it is up.
+  // in the sensor's axes onto the room's field (down and north), by the shortest turn (its angle,
+  // from the trace, is the angle between the two). The field points down, so with −Z along it
+  // (wanted) the chip face is up; with a direction near +Z (within 37°: an early live fit may put
+  // it outside the cap) it is down.
   const poses = {};
   for (const id of ['glyph-now', 'glyph-want']) {
     poses[id] = await page.locator(`#${id}`).evaluate((el) => {
@@ -773,12 +775,15 @@ async function partGuidance(context) {
                   R[0][2] * (R[1][0] * R[2][1] - R[1][1] * R[2][0]);
       const orthogonal = [0, 1, 2].every((i) => [0, 1, 2].every((j) =>
         Math.abs(R[i][0] * R[j][0] + R[i][1] * R[j][1] + R[i][2] * R[j][2] - (i === j ? 1 : 0)) < 1e-3));
-      return { miss: Math.hypot(q[0] - f[0], q[1] - f[1], q[2] - f[2]), det, orthogonal, faceZ: times([0, 0, 1])[2], fieldZ: f[2] };
+      const angle = Math.acos(Math.max(-1, Math.min(1, (R[0][0] + R[1][1] + R[2][2] - 1) / 2)));
+      const between = Math.acos(Math.max(-1, Math.min(1, (d[0] * f[0] + d[1] * f[1] + d[2] * f[2]) / Math.hypot(...d))));
+      return { miss: Math.hypot(q[0] - f[0], q[1] - f[1], q[2] - f[2]), det, orthogonal, shortest: Math.abs(angle - between) < 0.01,
+               faceZ: times([0, 0, 1])[2], fieldZ: f[2], dz: d[2] };
     });
   }
   const [pn, pw] = [poses['glyph-now'], poses['glyph-want']];
-  check([pn, pw].every((p) => p.orthogonal && Math.abs(p.det - 1) < 1e-3 && p.miss < 0.01) && pn.fieldZ < 0 &&
-            pn.faceZ < 0 && pw.faceZ > 0,
+  check([pn, pw].every((p) => p.orthogonal && Math.abs(p.det - 1) < 1e-3 && p.miss < 0.01 && p.shortest) && pn.fieldZ < 0 &&
+            (pn.dz <= 0.8 || pn.faceZ < 0) && pw.faceZ > 0,
         `guidance: the glyphs show the sensor turned into its pose (chip face ${pn.faceZ.toFixed(2)} now, ` +
             `${pw.faceZ.toFixed(2)} wanted, in z of the room)`, JSON.stringify(poses));
   await page.screenshot({ path: path.join(outDir, 'browser-guidance.png') });
