@@ -1,7 +1,9 @@
 // fit_calibration: robust ALS ellipsoid fit, jackknife standard deviations, verdict.
 // The method and every threshold are described in fit/README.md.
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <string>
 #include <utility>
@@ -135,47 +137,75 @@ std::optional<Eigen::Matrix3d> k_from_a(const Eigen::Matrix3d& A, Form form, dou
   return K;
 }
 
-// Approximate geometric distance (input units) of each sample from the ellipsoid:
-// (g - 1) / |grad g| with g(m) = |L (m - b)|, L^T L = A. Isotropic sensor noise of sigma gives
-// distances of standard deviation sigma in every direction, however strong the soft iron.
-void geometric_residuals(const std::vector<Eigen::Vector3d>& samples, const InputEllipsoid& e,
-                         std::vector<double>& residuals) {
+// Approximate geometric distance (input units) of each sample from the ellipsoid, as its
+// magnitude: |g - 1| / |grad g| with g(m) = |L (m - b)|, L^T L = A. Isotropic sensor noise of
+// sigma gives distances of standard deviation sigma in every direction, however strong the soft
+// iron.
+void absolute_residuals(const std::vector<Eigen::Vector3d>& samples, const InputEllipsoid& e,
+                        std::vector<double>& magnitudes) {
   const Eigen::Matrix3d L =
       k_from_a(e.A, Form::symmetric, 1.0).value_or(Eigen::Matrix3d::Identity());
   const Eigen::Matrix3d LtL = L.transpose() * L;
   const double radius = mean_radius(e.A);
-  residuals.resize(samples.size());
+  magnitudes.resize(samples.size());
   for (std::size_t i = 0; i < samples.size(); ++i) {
     const Eigen::Vector3d d = samples[i] - e.b;
     const double g = (L * d).norm();
     // |grad g| = |L^T L d| / g, so (g - 1) / |grad g| = (g - 1) g / |L^T L d|.
     const double gradient_times_g = (LtL * d).norm();
-    residuals[i] = (g > 1e-12 && gradient_times_g > 0) ? (g - 1) * g / gradient_times_g : -radius;
+    magnitudes[i] =
+        std::abs((g > 1e-12 && gradient_times_g > 0) ? (g - 1) * g / gradient_times_g : -radius);
   }
 }
 
-// Median of `values`, which it reorders.
-double median_in_place(std::vector<double>& values) {
-  if (values.empty()) return 0;
-  const auto middle = values.begin() + static_cast<std::ptrdiff_t>(values.size() / 2);
-  std::nth_element(values.begin(), middle, values.end());
-  return *middle;
+// The k-th smallest (0-based) of `values`: the value std::nth_element puts at k, found without
+// copying or reordering them all. Non-negative doubles order like their bit patterns, so a
+// histogram of the patterns' top 16 bits (exponent and 4 mantissa bits: 1/16 of an octave per
+// bucket) finds the bucket holding it, and only that bucket is copied to `work` and selected.
+// A NaN has no place in that order: then it is nth_element over a copy of all, as before.
+double kth_smallest(const std::vector<double>& values, std::size_t k, std::vector<double>& work) {
+  constexpr int kShift = 48;
+  constexpr std::uint64_t kNanFloor = 0x7FF0000000000001;  // the smallest NaN pattern above +inf
+  std::vector<std::uint32_t> count(std::size_t{1} << (64 - kShift), 0);
+  bool ordered = true;
+  for (double v : values) {
+    const auto bits = std::bit_cast<std::uint64_t>(v);
+    ordered = ordered && bits < kNanFloor;
+    ++count[bits >> kShift];
+  }
+  if (!ordered) {
+    work = values;
+    std::nth_element(work.begin(), work.begin() + static_cast<std::ptrdiff_t>(k), work.end());
+    return work[k];
+  }
+  std::size_t bucket = 0;
+  std::size_t below = 0;  // values in the buckets before `bucket`
+  while (below + count[bucket] <= k) below += count[bucket++];
+  work.clear();
+  for (double v : values) {
+    if ((std::bit_cast<std::uint64_t>(v) >> kShift) == bucket) work.push_back(v);
+  }
+  const auto at = work.begin() + static_cast<std::ptrdiff_t>(k - below);
+  std::nth_element(work.begin(), at, work.end());
+  return *at;
 }
 
-// The jackknife group of each sample: contiguous stretches of the input order (a block
-// jackknife). Real captures' errors are correlated in time — on 40-degree caps of the public
-// ck-explorer capture, thinning to every 4th sample left b's error unchanged while a jackknife
-// over hash-assigned groups doubled its stddev, and that stddev was 4-8x smaller than a
-// jackknife over stretches of time (bench/fit/cap_jackknife.py, fit/README.md "Prior"). Leaving
-// out a stretch takes its correlated error with it; for independent samples any fixed partition
-// serves alike. `seed` is kept for FitOptions::seed (nothing random here now).
-std::vector<std::uint32_t> group_of_samples(std::size_t count, std::size_t groups,
-                                            std::uint64_t seed) {
-  (void)seed;
-  std::vector<std::uint32_t> group(count, 0);
-  if (groups <= 1) return group;
-  for (std::size_t i = 0; i < count; ++i) group[i] = static_cast<std::uint32_t>(i * groups / count);
-  return group;
+// The jackknife group of sample i of `count`: contiguous stretches of the input order (a block
+// jackknife), so a group's moment sums are complete once the stream has passed it and a
+// replicate is the total minus one group. Real captures' errors are correlated in time — on
+// 40-degree caps of the public ck-explorer capture, thinning to every 4th sample left b's error
+// unchanged while a jackknife over hash-assigned groups doubled its stddev, and that stddev was
+// 4-8x smaller than a jackknife over stretches of time (bench/fit/cap_jackknife.py,
+// fit/README.md "Prior"). Leaving out a stretch takes its correlated error with it; for
+// independent samples any fixed partition serves alike. Computed, not stored: a table of it
+// was 4 bytes per sample.
+std::size_t group_of(std::size_t i, std::size_t count, std::size_t groups) {
+  return groups <= 1 ? 0 : i * groups / count;
+}
+
+// The first sample of group g (the smallest i with group_of(i) == g); count for g == groups.
+std::size_t group_begin(std::size_t g, std::size_t count, std::size_t groups) {
+  return groups <= 1 ? (g == 0 ? 0 : count) : (g * count + groups - 1) / groups;
 }
 
 MomentSums total_of(const std::vector<MomentSums>& groups) {
@@ -198,23 +228,43 @@ std::size_t count_true(const std::vector<bool>& mask) {
   return static_cast<std::size_t>(std::count(mask.begin(), mask.end(), true));
 }
 
+// The scaled coordinates and the per-group moment sums of all samples: where every model's
+// robust fit starts, so the automatic walk over three models makes them once. FitOptions::seed
+// is not used: nothing here is random (the groups are stretches of time).
+struct StartingMoments {
+  Scaling scaling;
+  std::vector<MomentSums> groups;
+};
+
+StartingMoments starting_moments(const std::vector<Eigen::Vector3d>& samples,
+                                 const Scaling& scaling) {
+  StartingMoments start;
+  start.scaling = scaling;
+  const std::size_t n = samples.size();
+  const std::size_t groups = std::min(kJackknifeGroups, n);
+  start.groups.resize(groups);
+  for (std::size_t g = 0; g < groups; ++g) {
+    const std::size_t end = group_begin(g + 1, n, groups);
+    for (std::size_t i = group_begin(g, n, groups); i < end; ++i) {
+      start.groups[g].add((samples[i] - start.scaling.center) / start.scaling.scale);
+    }
+  }
+  return start;
+}
+
 // Per-group moment sums of the selected samples in fixed scaled coordinates. Changing the
 // selection adds or removes single samples, so an outlier iteration costs O(changed samples).
 class GroupedMoments {
  public:
-  GroupedMoments(const std::vector<Eigen::Vector3d>& samples, const Scaling& scaling,
-                 std::size_t groups, std::uint64_t seed)
+  GroupedMoments(const std::vector<Eigen::Vector3d>& samples, const StartingMoments& start)
       : samples_(samples),
-        scaling_(scaling),
-        group_(group_of_samples(samples.size(), groups, seed)),
-        sums_(groups),
-        selected_(samples.size(), true) {
-    for (std::size_t i = 0; i < samples.size(); ++i) sums_[group_[i]].add(scaled(i));
-  }
+        scaling_(start.scaling),
+        sums_(start.groups),
+        selected_(samples.size(), true) {}
 
   void select(const std::vector<bool>& next) {
     for (std::size_t i = 0; i < samples_.size(); ++i) {
-      if (next[i] != selected_[i]) sums_[group_[i]].add(scaled(i), next[i] ? 1.0 : -1.0);
+      if (next[i] != selected_[i]) sums_[group(i)].add(scaled(i), next[i] ? 1.0 : -1.0);
     }
     selected_ = next;
   }
@@ -228,10 +278,10 @@ class GroupedMoments {
   Eigen::Vector3d scaled(std::size_t i) const {
     return (samples_[i] - scaling_.center) / scaling_.scale;
   }
+  std::size_t group(std::size_t i) const { return group_of(i, samples_.size(), sums_.size()); }
 
   const std::vector<Eigen::Vector3d>& samples_;
   Scaling scaling_;
-  std::vector<std::uint32_t> group_;
   std::vector<MomentSums> sums_;
   std::vector<bool> selected_;
 };
@@ -251,11 +301,10 @@ struct RobustOutcome {
 // Fit, then repeatedly: residuals of all samples, drop those beyond kOutlierThreshold robust
 // sigmas, refit on the rest, until the set is stable.
 RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model model,
-                         const FitOptions& options) {
+                         const FitOptions& options, const StartingMoments& start) {
   RobustOutcome out;
-  const Scaling scaling = initial_scaling(samples);
-  GroupedMoments moments(samples, scaling, std::min(kJackknifeGroups, samples.size()),
-                         options.seed);
+  const Scaling& scaling = start.scaling;
+  GroupedMoments moments(samples, start);
   Solved first = solve_moments(moments.total(), model, scaling, std::nullopt);
   const auto finish = [&](const InputEllipsoid& e) {
     out.fit = RobustFit{e, moments.groups(), moments.selected(), scaling};
@@ -279,26 +328,23 @@ RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model mode
     return out;
   }
   const std::size_t minimum = min_samples(model);
-  std::vector<double> residuals;
-  std::vector<double> magnitudes(samples.size());
-  std::vector<double> work(samples.size());
+  std::vector<double> magnitudes;
+  std::vector<double> work;
   std::vector<bool> next(samples.size(), false);
   // The fit that belongs to the selection held in `moments`.
   std::optional<InputEllipsoid> fitted = current_is_model ? current : std::nullopt;
   for (int iteration = 0; iteration < kMaxOutlierIterations; ++iteration) {
-    geometric_residuals(samples, *current, residuals);
-    for (std::size_t i = 0; i < residuals.size(); ++i) magnitudes[i] = std::abs(residuals[i]);
-    work = magnitudes;
+    absolute_residuals(samples, *current, magnitudes);
     if (iteration == 0) {
-      const auto keep = static_cast<std::size_t>(kFirstPassKeep * static_cast<double>(work.size()));
-      const auto cut =
-          work.begin() + static_cast<std::ptrdiff_t>(std::max<std::size_t>(keep, 1) - 1);
-      std::nth_element(work.begin(), cut, work.end());
-      for (std::size_t i = 0; i < samples.size(); ++i) next[i] = magnitudes[i] <= *cut;
+      const auto keep =
+          static_cast<std::size_t>(kFirstPassKeep * static_cast<double>(magnitudes.size()));
+      const double cut = kth_smallest(magnitudes, std::max<std::size_t>(keep, 1) - 1, work);
+      for (std::size_t i = 0; i < samples.size(); ++i) next[i] = magnitudes[i] <= cut;
     } else {
       // Scale floor: exact (noise-free) data must not lose samples to rounding.
       const double floor = 1e-9 * mean_radius(current->A);
-      const double sigma = std::max(kMadToSigma * median_in_place(work), floor);
+      const double median = kth_smallest(magnitudes, magnitudes.size() / 2, work);
+      const double sigma = std::max(kMadToSigma * median, floor);
       for (std::size_t i = 0; i < samples.size(); ++i) {
         next[i] = magnitudes[i] <= kOutlierThreshold * sigma;
       }
@@ -476,8 +522,8 @@ CandidateOutcome refused(RefusalCode code, std::string message) {
 
 // Fits one model: robust estimate, jackknife, verification, verdict.
 CandidateOutcome fit_model(const std::vector<Eigen::Vector3d>& samples, Model model,
-                           const FitOptions& options) {
-  RobustOutcome robust = robust_fit(samples, model, options);
+                           const FitOptions& options, const StartingMoments& start) {
+  RobustOutcome robust = robust_fit(samples, model, options, start);
   if (!robust.fit) return refused(robust.refusal.code, robust.refusal.message);
   const double target = options.field.value_or(1.0);
   Solved main =
@@ -588,8 +634,12 @@ void widen_by_model_choice(Candidate& simpler, const FitResult& reference) {
 
 }  // namespace
 
-std::optional<FitRefusal> detail::check_input(const std::vector<Eigen::Vector3d>& samples,
-                                              Model model) {
+namespace {
+
+// check_input, also handing out the scaling it computed (the fit's first two passes over the
+// samples) when `scaling` is not null.
+std::optional<FitRefusal> check_input_scaled(const std::vector<Eigen::Vector3d>& samples,
+                                             Model model, Scaling* scaling) {
   const std::size_t needed = min_samples(model);
   if (samples.size() < needed) {
     return FitRefusal{RefusalCode::too_few_samples,
@@ -603,6 +653,7 @@ std::optional<FitRefusal> detail::check_input(const std::vector<Eigen::Vector3d>
     }
   }
   const Scaling s = initial_scaling(samples);
+  if (scaling != nullptr) *scaling = s;
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
   for (const auto& m : samples) {
     const Eigen::Vector3d x = (m - s.center) / (s.scale > 0 ? s.scale : 1.0);
@@ -626,10 +677,18 @@ std::optional<FitRefusal> detail::check_input(const std::vector<Eigen::Vector3d>
   return std::nullopt;
 }
 
+}  // namespace
+
+std::optional<FitRefusal> detail::check_input(const std::vector<Eigen::Vector3d>& samples,
+                                              Model model) {
+  return check_input_scaled(samples, model, nullptr);
+}
+
 std::optional<detail::ModelFit> detail::fit_single_model(
     const std::vector<Eigen::Vector3d>& samples, Model model, const FitOptions& options,
     FitRefusal& refusal) {
-  CandidateOutcome fitted = fit_model(samples, model, options);
+  CandidateOutcome fitted =
+      fit_model(samples, model, options, starting_moments(samples, initial_scaling(samples)));
   if (!fitted.candidate) refusal = fitted.refusal;
   return std::move(fitted.candidate);
 }
@@ -654,12 +713,14 @@ FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const Fi
         FitRefusal{RefusalCode::invalid_option, "the target field must be a positive number"};
     return outcome;
   }
-  if (auto refusal = detail::check_input(samples, options.model)) {
+  Scaling scaling;
+  if (auto refusal = check_input_scaled(samples, options.model, &scaling)) {
     outcome.refusal = std::move(refusal);
     return outcome;
   }
+  const StartingMoments start = starting_moments(samples, scaling);
   if (options.model != Model::automatic) {
-    CandidateOutcome fitted = fit_model(samples, options.model, options);
+    CandidateOutcome fitted = fit_model(samples, options.model, options, start);
     if (fitted.candidate) {
       outcome.result = std::move(fitted.candidate->result);
     } else {
@@ -688,7 +749,7 @@ FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const Fi
   };
   std::optional<Candidate> chosen;
   for (Model m : order) {
-    CandidateOutcome c = fit_model(samples, m, options);
+    CandidateOutcome c = fit_model(samples, m, options, start);
     if (!c.candidate) {
       if (!first_refusal) first_refusal = c.refusal;
       note(m, c.refusal.message);
