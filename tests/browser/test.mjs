@@ -37,7 +37,8 @@ const CHROMIUM = '/usr/bin/chromium';
 const SIM_RATE_HZ = 200;
 const PART1_CAP = 500;      // ?max_points= for part 1, below the samples collected, so thinning shows
 const PART1_SAMPLES = 900;  // collect at least this many before Stop (4.5 s at 200 Hz)
-const PART2_SAMPLES = 450;  // below the page's default cap (4000): every sample is drawn
+const PART2_SAMPLES = 1200;  // below the page's default cap (4000): every sample is drawn; 6 s at 200 Hz, so
+                             // the map (redrawn with each live fit, every 2 s) fills in several steps
 const EARLY_SAMPLES = 40;   // a session this short covers a few regions only (and >= 24 to fit)
 
 function argument(name) {
@@ -267,8 +268,8 @@ function drawnPoints(samples, cap) {
   return Math.ceil(samples / stride);
 }
 
-// Each of the 8 plots, once scrolled into view (off-screen canvases are drawn when seen), draws
-// the thinned samples (or none in the calibrated views without a calibration).
+// Each of the 8 plots, once scrolled into view (off-screen canvases are drawn when seen), has
+// drawn the thinned samples (or none in the calibrated views without a calibration): data-drawn.
 async function checkPlotPoints(page, samples, cap, withCalibrated, tag) {
   const expected = drawnPoints(samples, cap);
   const ids = await page.locator('canvas.plot3d, canvas.plot2d').evaluateAll((els) => els.map((el) => el.id));
@@ -278,7 +279,7 @@ async function checkPlotPoints(page, samples, cap, withCalibrated, tag) {
     await page.locator(`#${id}`).scrollIntoViewIfNeeded();
     let n = NaN;
     try {
-      await waitFor(`${id} to draw ${want} points`, async () => (n = Number(await data(page, `#${id}`, 'points'))) === want, 5000, 50);
+      await waitFor(`${id} to draw ${want} points`, async () => (n = Number(await data(page, `#${id}`, 'drawn'))) === want, 5000, 50);
     } catch (_) {
       // reported below with every count
     }
@@ -685,7 +686,8 @@ async function newSessionAfterResult(page, base, oldResult) {
   // this session's own live fit, never the old result.
   const used = [];
   for (let i = 0; i < 8; i++) {
-    used.push([await data(page, '#figure-card', 'calibration'), Number(await data(page, '#cal-3d', 'points'))]);
+    used.push(await page.evaluate(() => [document.getElementById('figure-card').dataset.calibration,
+                                         Number(document.getElementById('cal-3d').dataset.points)]));
     await sleep(150);
   }
   check(used.every(([key, n]) => (key === 'none' && n === 0) || key.startsWith(`live ${fresh.session.id}`)) &&
@@ -744,8 +746,11 @@ async function partGuidance(context) {
   await page.goto(`${base}/`);
   await waitFor('the live stream', async () => (await data(page, 'body', 'connection')) === 'live');
   await page.click('#start');
+  // A live fit on 400 samples or more: the first ones (from 50) can misplace the center enough to
+  // put the current direction outside the cap.
   await waitFor('the live fit of the cap', async () => (await data(page, '#coverage', 'source')) === 'live' &&
-                                                      Number(await text(page, '#samples')) >= 400, 30000);
+                                                      Number(await page.locator('#live-samples').textContent({ timeout: 1000 })
+                                                                        .catch(() => '0')) >= 400, 30000);
   const guide = await text(page, '#guide-text');
   const axis = await data(page, '#guide', 'axis');
   const want = (await data(page, '#guide', 'want')).split(',').map(Number);

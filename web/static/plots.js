@@ -285,6 +285,9 @@ function describe() {
       if (canvas.getAttribute('aria-label') !== label) canvas.setAttribute('aria-label', label);
     }
   }
+  // data-points: what each canvas shows from its next frame on; data-drawn (set when drawn):
+  // what it has drawn.
+  for (const c of CANVASES) $(c.id).dataset.points = String(panels[c.panel].n);
   const shown = panels.raw.n;
   setText('plot-note', rawCount > shown ? `Showing ${shown} of ${rawCount} samples (1 in ${stride}, for drawing).`
                                          : `${rawCount} samples.`);
@@ -306,8 +309,17 @@ function schedule() {
 function drawDue() {
   if (document.hidden) return;
   for (const c of CANVASES) {
-    if (!c.visible) continue;
     const canvas = $(c.id);
+    if (!c.visible) {
+      // Off screen: not drawn, but what it held is cleared once it is out of date, so that
+      // scrolling it into view never shows an old calibration for a frame.
+      if (!c.valid && c.drawn > 0 && canvas.logical) {
+        canvas.getContext('2d').clearRect(0, 0, canvas.width, canvas.height);
+        c.drawn = 0;
+        canvas.dataset.drawn = '0';
+      }
+      continue;
+    }
     const panel = panels[c.panel];
     let ctx = c.valid ? keep(canvas) : null;
     if (c.valid && ctx && c.drawn === panel.n) continue;
@@ -327,7 +339,7 @@ function drawDue() {
     else points2d(ctx, canvas, panel, c.a, c.b, from);
     c.valid = true;
     c.drawn = panel.n;
-    canvas.dataset.points = String(panel.n);
+    canvas.dataset.drawn = String(panel.n);
     if (c.kind === '3d') {
       canvas.dataset.yaw = view.yaw.toFixed(3);
       canvas.dataset.pitch = view.pitch.toFixed(3);
