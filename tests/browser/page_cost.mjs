@@ -5,7 +5,12 @@
 // and the bytes the page received (Network.dataReceived, encoded, all requests including the
 // /events stream). Prints one JSON line per minute and a summary, and writes them to --report.
 //
-//   node page_cost.mjs --magcald PATH --minutes 10 --report FILE
+// Each row also has the machine's 1-minute load average, since the figure depends on it.
+// --static DIR serves the page's files from DIR instead of the daemon's embedded copy (the
+// daemon still answers every API request), to measure another version of the page, e.g.
+// `git archive main web/static | tar -x -C /tmp/before`.
+//
+//   node page_cost.mjs --magcald PATH --minutes 10 --report FILE [--static DIR]
 import { spawn } from 'node:child_process';
 import fs from 'node:fs';
 import net from 'node:net';
@@ -26,6 +31,7 @@ function argument(name, fallback) {
 const magcald = path.resolve(argument('magcald'));
 const minutes = Number(argument('minutes', '10'));
 const reportPath = argument('report');
+const staticDir = argument('static', '');
 const RATE_HZ = 160;
 const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
 
@@ -59,6 +65,14 @@ const context = await chromium.launchPersistentContext(userDataDir, {
   viewport: { width: 1366, height: 768 },
 });
 const page = await context.newPage();
+if (staticDir) {
+  await page.route((url) => url.pathname === '/' || url.pathname.startsWith('/static/'), (route) => {
+    const name = new URL(route.request().url()).pathname.replace(/^\/(static\/)?/, '') || 'index.html';
+    const file = path.join(staticDir, path.basename(name));
+    const types = { '.html': 'text/html', '.js': 'text/javascript', '.css': 'text/css' };
+    route.fulfill({ path: file, contentType: types[path.extname(file)] || 'application/octet-stream' });
+  });
+}
 const cdp = await context.newCDPSession(page);
 await cdp.send('Performance.enable');
 await cdp.send('Network.enable');
@@ -72,18 +86,25 @@ const started = await fetch(`${base}/start`, { method: 'POST', headers: { 'Conte
                                                 body: JSON.stringify({ label: 'page cost' }) });
 if (started.status !== 201) throw new Error(`POST /start: ${started.status}`);
 
-const busy = async () => {
+// Seconds the renderer's main thread spent: in all tasks, and of that in script, style and
+// layout (DevTools' own breakdown; the rest is mostly paint and the canvas).
+const PARTS = { TaskDuration: 'task', ScriptDuration: 'script', RecalcStyleDuration: 'style', LayoutDuration: 'layout' };
+const busyParts = async () => {
   const { metrics } = await cdp.send('Performance.getMetrics');
-  return metrics.find((m) => m.name === 'TaskDuration').value;
+  const out = {};
+  for (const [name, key] of Object.entries(PARTS)) out[key] = metrics.find((m) => m.name === name).value;
+  return out;
 };
 const rows = [];
-let busy0 = await busy();
+let parts0 = await busyParts();
+let busy0 = parts0.task;
 let bytes0 = bytes;
 const wall0 = Date.now();
 let lastWall = wall0;
 for (let minute = 1; minute <= minutes; minute++) {
   await sleep(Math.max(0, wall0 + 60000 * minute - Date.now()));
-  const busyNow = await busy();
+  const partsNow = await busyParts();
+  const busyNow = partsNow.task;
   const wall = Date.now();
   const status = await (await fetch(`${base}/status`)).json();
   const row = {
@@ -92,7 +113,13 @@ for (let minute = 1; minute <= minutes; minute++) {
     page_bytes_received: bytes - bytes0,
     session_samples: status.session.samples,
     points_drawn: Number(await page.evaluate(() => document.getElementById('raw-3d').dataset.points)),
+    load_average_1min: Number(os.loadavg()[0].toFixed(2)),
+    percent_in: Object.fromEntries(['script', 'style', 'layout'].map((k) =>
+      [k, Number((100 * (partsNow[k] - parts0[k]) / ((wall - lastWall) / 1000)).toFixed(2))])),
+    full_draws_raw_xy: Number(await page.evaluate(() => document.getElementById('raw-xy').dataset.fullDraws || 0)),
+    appends_raw_xy: Number(await page.evaluate(() => document.getElementById('raw-xy').dataset.appends || 0)),
   };
+  parts0 = partsNow;
   busy0 = busyNow;
   bytes0 = bytes;
   lastWall = wall;
@@ -103,4 +130,4 @@ await context.close();
 daemon.kill('SIGTERM');
 fs.rmSync(userDataDir, { recursive: true, force: true });
 fs.rmSync(stateDir, { recursive: true, force: true });
-fs.writeFileSync(reportPath, `${JSON.stringify({ rate_hz: RATE_HZ, rows }, null, 1)}\n`);
+fs.writeFileSync(reportPath, `${JSON.stringify({ rate_hz: RATE_HZ, static: staticDir || null, rows }, null, 1)}\n`);

@@ -7,18 +7,20 @@
 //   samples.js the samples for the plots                      api.js     requests, token, errors
 //   live.js    the live fit while collecting                guide.js   the next pose to hold
 //   verify.js  a verification on a second rotation          history.js the sessions
+//   device.js  the bridge: rate, range and the self-test
 import { api, clearError, errorText, reviewError, showError } from './api.js';
-import { $ } from './format.js';
+import { $, keepFocus } from './format.js';
 import { drawCoverage, renderCoverage, setMarker } from './map.js';
 import { renderGuide } from './guide.js';
 import { initPlots } from './plots.js';
+import * as device from './device.js';
 import * as history from './history.js';
 import * as live from './live.js';
 import * as result from './result.js';
 import * as samples from './samples.js';
 import { wireDownloads } from './exports.js';
 import { renderVerification } from './verify.js';
-import { renderButtons, renderConnection, renderStatus } from './state.js';
+import { renderButtons, renderConnection, renderStatus, wireCounters } from './state.js';
 import { runEvents } from './stream.js';
 
 let lastStatus = null;
@@ -27,10 +29,37 @@ let busy = false;  // a POST is in flight: buttons stay disabled
 let statusCount = 0;
 let reconnectedPending = false;  // the next status is the first after the stream came back
 
+// /events sends four statuses a second; the page shows at most two. Each render changes text
+// (the sample count at least), and every change costs the browser a frame: style, layout, paint
+// and commit, most of the page's CPU once the plots draw only what is new. A change of state,
+// session or result is shown at once.
+const RENDER_EVERY_MS = 500;
+let renderedAt = 0;
+let renderedKey = '';
+let renderTimer = 0;
+
 function onStatus(status) {
   lastStatus = status;
   statusCount += 1;
   document.body.dataset.statusCount = String(statusCount);
+  const key = `${status.state} ${status.session ? status.session.id : ''} ` +
+              `${status.latest_result ? status.latest_result.result_seq : ''}`;
+  const wait = renderedAt + RENDER_EVERY_MS - Date.now();
+  if (key !== renderedKey || wait <= 0 || reconnectedPending) {
+    clearTimeout(renderTimer);
+    renderTimer = 0;
+    renderedKey = key;
+    render(status);
+  } else if (!renderTimer) {
+    renderTimer = setTimeout(() => {
+      renderTimer = 0;
+      render(lastStatus);
+    }, wait);
+  }
+}
+
+function render(status) {
+  renderedAt = Date.now();
   document.body.dataset.state = status.state || '';
   renderStatus(status);
   live.onStatus(status);
@@ -45,6 +74,7 @@ function onStatus(status) {
   reconnectedPending = false;
   samples.onStatus(status);
   history.onStatus(status);
+  device.onStatus(status);
 }
 
 // One coverage definition on screen: the fit's (directions of the calibrated samples K (m - b),
@@ -80,9 +110,14 @@ function currentDirection(status, calibration) {
 
 function onConnection(conn) {
   reachable = conn.state === 'live';
+  if (!reachable) {
+    clearTimeout(renderTimer);  // nothing from before the drop is shown after it
+    renderTimer = 0;
+  }
   if (conn.reconnected) reconnectedPending = true;
   renderConnection(conn);
   renderButtons(lastStatus, reachable, busy);
+  device.onConnection(reachable);
 }
 
 async function post(path, body, onOk = null) {
@@ -106,16 +141,6 @@ async function post(path, body, onOk = null) {
     busy = false;
     renderButtons(lastStatus, reachable, busy);
   }
-}
-
-// Focus stays where it was: a button disabled while its request runs would otherwise drop the
-// focus to the page body.
-function keepFocus(button, action) {
-  return async (event) => {
-    event.preventDefault();
-    await action();
-    if (document.activeElement === document.body && !button.disabled) button.focus();
-  };
 }
 
 // POST /start's body from the form: only what the operator filled in (web/API.md).
@@ -154,6 +179,8 @@ function wireButtons() {
 }
 
 wireButtons();
+wireCounters();
+device.wireDevice();
 initPlots(drawCoverage);
 drawCoverage();
 renderButtons(null, false, false);
