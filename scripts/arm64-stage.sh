@@ -21,23 +21,35 @@ launcher=()
 if command -v ccache >/dev/null; then
   launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
 fi
+# -O2 as in RelWithDebInfo but without -g: nobody debugs these binaries, writing the debug info
+# is a large part of compiling Eigen, Asio and httplib, and -g never changes the code GCC makes.
 cmake -S . -B "$build" -DCMAKE_TOOLCHAIN_FILE="$PWD/cmake/aarch64-linux-gnu.cmake" \
   -DMAGCAL_ARM64_SYSROOT="$sysroot" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_WERROR=ON \
+  "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O2 -DNDEBUG" "-DCMAKE_C_FLAGS_RELWITHDEBINFO=-O2 -DNDEBUG" \
   -DMAGCAL_BUILD_BENCH=OFF -DMAGCAL_FUZZ=OFF "${launcher[@]}" >/dev/null
+began=$SECONDS
 cmake --build "$build" -j "$jobs"
+echo "arm64: cross-build $((SECONDS - began)) s"
 
 # Emulation is ~5-20x slower than native: one test at a time per core, generous timeouts.
+began=$SECONDS
 scripts/qemu-arm64-run.sh "$sysroot" \
   ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900 -L arm64
+echo "arm64: tests under qemu $((SECONDS - began)) s"
 
 # The fit must give the same figures on arm64: the [accuracy] and [honesty] lines that
 # fit_accuracy_test printed under qemu (kept in ctest's log) against a native run of the same test.
-cmake -S . -B "$build/host" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_WERROR=ON \
-  -DMAGCAL_BUILD_BENCH=OFF "${launcher[@]}" >/dev/null
-cmake --build "$build/host" -j "$jobs" --target fit_accuracy_test
+# The native one comes from MAGCAL_ARM64_HOST_BUILD (CI passes its release tree, already built)
+# or from a small native build of its own.
+host=${MAGCAL_ARM64_HOST_BUILD:-$build/host}
+if [[ ! -f $host/CMakeCache.txt ]]; then
+  cmake -S . -B "$host" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_WERROR=ON \
+    -DMAGCAL_BUILD_BENCH=OFF "${launcher[@]}" >/dev/null
+fi
+cmake --build "$host" -j "$jobs" --target fit_accuracy_test
 figures() { grep -ohE '\[(accuracy|honesty)\].*' "$@" | sort; }
 figures "$build/Testing/Temporary/LastTest.log" >"$build/fit-figures-arm64.txt"
-"$build/host/tests/fit/fit_accuracy_test" >"$build/fit-figures-amd64.log"
+"$host/tests/fit/fit_accuracy_test" >"$build/fit-figures-amd64.log"
 figures "$build/fit-figures-amd64.log" >"$build/fit-figures-amd64.txt"
 if [[ ! -s $build/fit-figures-arm64.txt ]]; then
   echo "arm64: fit_accuracy_test printed no figures under qemu" >&2

@@ -2,6 +2,9 @@
 # (firmware/Makefile), runs on a simulated ATmega328P (simavr) against datasheet models of the
 # HMC5883L and QMC5883L, and the real magcald reads its UART through a pty.
 set_property(DIRECTORY PROPERTY LABELS hil)
+# Not in the arm64 subset: what these check (the AVR firmware, the chip models) is the same on
+# every host, and an AVR simulated by simavr under qemu-user, two emulators deep, is the
+# slowest way to run it.
 
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SIMAVR REQUIRED IMPORTED_TARGET simavr)

@@ -1,5 +1,7 @@
 # Rig integration: acceptance limits, verification on a second rotation, and both through the
 # real `magcal` and `magcald` binaries (the daemon's built-in simulated bridge).
+# Also runs under qemu-user in CI's arm64 stage (scripts/arm64-stage.sh selects label arm64).
+set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(rig_unit_test acceptance_test.cpp verify_test.cpp)
 target_link_libraries(rig_unit_test PRIVATE magcal_report magcal_fit magcal_sim
   GTest::gtest_main magcal_warnings)

@@ -4,7 +4,9 @@
 add_executable(systemd_lifecycle_test daemon_lifecycle_test.cpp)
 target_link_libraries(systemd_lifecycle_test PRIVATE magcal_test_support magcal_sim
   GTest::gtest_main magcal_warnings)
-gtest_discover_tests(systemd_lifecycle_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
+# The lifecycle tests also run under qemu-user in CI's arm64 stage (signals, TIOCEXCL, a busy
+# port are the emulated kernel interface's business too); the container test does not.
+gtest_discover_tests(systemd_lifecycle_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120 LABELS arm64)
 
 # Builds the .deb (dpkg-buildpackage on a copy of the tree), boots it; uncached the Debian root
 # takes minutes to debootstrap, hence the timeout.
