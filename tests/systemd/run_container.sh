@@ -36,7 +36,8 @@ deb=$("$here/build_deb.sh" "$src" "$work")
 dpkg-deb -I "$deb" | sed -n 's/^ Depends: /package depends: /p'
 # Listed once: `grep -q` on the pipe would end dpkg-deb with SIGPIPE, a failure under pipefail.
 contents=$(dpkg-deb -c "$deb" | awk '{print $6}')
-for f in ./usr/bin/magcald ./usr/bin/magcal ./usr/bin/magcal-sim ./lib/systemd/system/magcald.service \
+for f in ./usr/bin/magcald ./usr/bin/magcal ./usr/bin/magcal-sim ./usr/libexec/magcal/magcal-client \
+  ./lib/systemd/system/magcald.service \
   './lib/systemd/system/magcald@.service' ./usr/lib/udev/rules.d/99-magcal.rules \
   ./usr/lib/modules-load.d/magcal-serial.conf ./etc/magcal/magcald.conf \
   ./usr/share/man/man1/magcald.1.gz; do
@@ -191,6 +192,27 @@ if ct systemd-run -q --wait --pipe -p DevicePolicy=strict -p "DeviceAllow=char-t
   fail "a pty opened under DevicePolicy=strict although only char-ttyUSB was allowed"
 fi
 grep -q "Operation not permitted" "$work/unlisted.err" || fail "unexpected: $(cat "$work/unlisted.err")"
+# The lookup itself, with a real ttyUSB device number (major 188, the number usbserial registers;
+# Documentation/admin-guide/devices.txt): char-ttyUSB is looked up in /proc/devices (the host
+# kernel's) when a unit starts. Without the driver there it allows nothing, and the node gets the
+# policy's EPERM; allowed by path the same node gets past the policy to the kernel, whose answer
+# (no driver) is ENXIO or ENODEV. With the driver registered, char-ttyUSB lets it through too.
+ct mknod -m 0660 /dev/ttyUSB7 c 188 7
+open_under() {  # open_under DEVICEALLOW: the error of opening /dev/ttyUSB7 under DevicePolicy=closed
+  ct systemd-run -q --wait --pipe -p DevicePolicy=closed -p "DeviceAllow=$1" \
+    /bin/sh -c 'exec 3<>/dev/ttyUSB7' 2>&1 || true
+}
+by_name=$(open_under "char-ttyUSB rw")
+by_path=$(open_under "/dev/ttyUSB7 rw")
+echo "ttyUSB7 under char-ttyUSB: ${by_name:-opened}; under its path: ${by_path:-opened}"
+[[ $by_path != *"Operation not permitted"* ]] || fail "DeviceAllow by path did not let major 188 through: $by_path"
+if grep -qE '^ *188 ttyUSB$' /proc/devices; then
+  [[ $by_name != *"Operation not permitted"* ]] || fail "char-ttyUSB refused major 188 with usbserial loaded"
+else
+  [[ $by_name == *"Operation not permitted"* ]] ||
+    fail "char-ttyUSB let major 188 through although no ttyUSB driver was registered: $by_name"
+fi
+ct rm -f /dev/ttyUSB7
 wait_for 15 "magcald did not open the hot-plugged bridge" \
   gives True status_of "$port" 'j["device"]["connected"]'
 ct stat -L -c '%G %a' /dev/magcal-bridge | grep -qx "dialout 660" || fail "bridge is not dialout 0660"
