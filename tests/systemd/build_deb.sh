@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # build_deb.sh SOURCE_DIR WORK_DIR -> prints the path of magcal's .deb, built with
 # dpkg-buildpackage from a copy of the tree. Cached as WORK_DIR/pkg/magcal-<hash>.deb, the hash
-# being that of the tree without tests/, scripts/, .ci/ and the *.md documents (nothing of them
-# goes into the package), so editing a test, a CI script or a README does not rebuild it. The
+# being that of the tree without tests/, scripts/, .ci/ and the *.md documents below the top
+# (none goes into the package; the top README.md does, as its doc), so editing a test, a CI
+# script or an area's README does not rebuild it. The
 # build goes through ccache when it is installed, and then reuses the objects of any build of the
 # same sources with the same flags (CI's release stage, see scripts/test.sh).
 set -euo pipefail
@@ -11,7 +12,7 @@ work=${2:?usage: build_deb.sh SOURCE_DIR WORK_DIR}
 mkdir -p "$work"
 work=$(cd "$work" && pwd)
 
-package_files() { (cd "$src" && git ls-files --cached --others --exclude-standard -z -- . ':!tests' ':!scripts' ':!.ci' ':!*.md'); }
+package_files() { (cd "$src" && git ls-files --cached --others --exclude-standard -z -- . ':!tests' ':!scripts' ':!.ci' ':!*/*.md'); }
 tree_hash=$(cd "$src" && package_files | xargs -0 sha256sum 2>/dev/null | sha256sum | cut -c1-16)
 pkg=$work/pkg
 deb=$pkg/magcal-$tree_hash.deb

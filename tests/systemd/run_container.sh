@@ -213,6 +213,11 @@ else
     fail "char-ttyUSB let major 188 through although no ttyUSB driver was registered: $by_name"
 fi
 ct rm -f /dev/ttyUSB7
+# Why the fix (modules-load.d/magcal-serial.conf) cannot be seen working here: no module loading
+# in a container, so systemd skips the service that would read it.
+[[ $(prop systemd-modules-load.service ConditionTimestampMonotonic) != 0 &&
+  $(prop systemd-modules-load.service ConditionResult) == no ]] ||
+  fail "systemd-modules-load.service was not skipped at boot: the hot-plug fix may be testable here"
 wait_for 15 "magcald did not open the hot-plugged bridge" \
   gives True status_of "$port" 'j["device"]["connected"]'
 ct stat -L -c '%G %a' /dev/magcal-bridge | grep -qx "dialout 660" || fail "bridge is not dialout 0660"
