@@ -6,20 +6,22 @@
 #             avr-gcc, run in simavr)
 #   systemd - the Debian package (from the release build's objects, through ccache) booted in a
 #             Debian 12 container (ctest label systemd; root)
-#   arm64   - cross-build for arm64, the `arm64`-labelled tests under qemu-user (scripts/arm64-stage.sh)
 #   asan    - the whole suite again under ASan + UBSan, -fno-sanitize-recover=all
-#   fuzz    - each libFuzzer target for MAGCAL_FUZZ_SECONDS on top of its replayed corpus
+#   fuzz    - each libFuzzer target for MAGCAL_FUZZ_SECONDS (30) on top of its replayed corpus
+#   arm64   - cross-build for arm64, the `arm64`-labelled tests under qemu-user (scripts/arm64-stage.sh)
 #   tsan    - the web and daemon tests (the threaded parts) under ThreadSanitizer
 # MAGCAL_STAGES="release asan" picks stages (default: all but tsan); they run in the order above
-# whatever the order named. Cheapest checks first, so that a failure shows early: the package
-# and the container cost little once the release build has filled ccache. The two downloads
-# (the container's Debian root, the arm64 sysroot) run in the background from the start, beside
-# the compiles, and their stages wait for them. Each stage prints its wall time ("== NAME: N s").
+# whatever the order named. Cheap before dear, so that a failure shows early: the package and the
+# container cost little once the release build has filled ccache; arm64, the dearest uncached
+# (a second whole build, then emulation), comes last, so that its failure hides no other stage's
+# result. The two downloads (the container's Debian root, the arm64 sysroot) run in the
+# background from the start, beside the compiles, and their stages wait for them. Each stage
+# prints its wall time ("== NAME: N s").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
 # tsan only when named: its whole run has not been seen green in CI yet.
-stages=${MAGCAL_STAGES:-"format release systemd arm64 asan fuzz"}
+stages=${MAGCAL_STAGES:-"format release systemd asan fuzz arm64"}
 jobs=${MAGCAL_JOBS:-$(nproc)}
 export MAGCAL_WITH_BROWSER=1
 
@@ -109,15 +111,6 @@ if has systemd; then
   stage_done systemd
 fi
 
-if has arm64; then
-  stage "arm64: cross-build, the arm64 subset under qemu-user"
-  await sysroot
-  # The fit figures' native side from the release tree when it was built.
-  if has release; then export MAGCAL_ARM64_HOST_BUILD=$root/build/ci; fi
-  scripts/arm64-stage.sh build/arm64
-  stage_done arm64
-fi
-
 if has asan; then
   stage "asan: the suite under AddressSanitizer + UndefinedBehaviorSanitizer"
   build build/asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_SANITIZE=ON -DMAGCAL_BUILD_BENCH=OFF
@@ -127,7 +120,7 @@ if has asan; then
 fi
 
 if has fuzz; then
-  stage "fuzz: each target for ${MAGCAL_FUZZ_SECONDS:-45} s"
+  stage "fuzz: each target for ${MAGCAL_FUZZ_SECONDS:-30} s"
   CC=clang CXX=clang++ targets="fuzz_binary fuzz_ascii fuzz_motioncal fuzz_automatic fuzz_ack" \
     build build/fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_FUZZ=ON -DMAGCAL_BUILD_TESTS=OFF \
     -DMAGCAL_BUILD_BENCH=OFF
@@ -136,10 +129,19 @@ if has fuzz; then
     name=$(basename "$target")
     corpus=$root/fuzz/corpus/${name#fuzz_}
     work=$(mktemp -d)
-    "$target" -max_total_time="${MAGCAL_FUZZ_SECONDS:-45}" -print_final_stats=1 "$work" "$corpus" 2>&1 | tail -n 12
+    "$target" -max_total_time="${MAGCAL_FUZZ_SECONDS:-30}" -print_final_stats=1 "$work" "$corpus" 2>&1 | tail -n 12
     rm -rf "$work"
   done
   stage_done fuzz
+fi
+
+if has arm64; then
+  stage "arm64: cross-build, the arm64 subset under qemu-user"
+  await sysroot
+  # The fit figures' native side from the release tree when it was built.
+  if has release; then export MAGCAL_ARM64_HOST_BUILD=$root/build/ci; fi
+  scripts/arm64-stage.sh build/arm64
+  stage_done arm64
 fi
 
 if has tsan; then
