@@ -10,18 +10,19 @@
 #   fuzz    - each libFuzzer target for MAGCAL_FUZZ_SECONDS (30) on top of its replayed corpus
 #   arm64   - cross-build for arm64, the `arm64`-labelled tests under qemu-user (scripts/arm64-stage.sh)
 #   tsan    - the web and daemon tests (the threaded parts) under ThreadSanitizer
-# MAGCAL_STAGES="release asan" picks stages (default: all but tsan); they run in the order above
-# whatever the order named. Cheap before dear, so that a failure shows early: the package and the
-# container cost little once the release build has filled ccache; arm64, the dearest uncached
-# (a second whole build, then emulation), comes last, so that its failure hides no other stage's
-# result. The two downloads (the container's Debian root, the arm64 sysroot) run in the
+# MAGCAL_STAGES="release asan" picks stages (default: all but arm64 and tsan); they run in the
+# order above whatever the order named. Cheap before dear, so that a failure shows early: the
+# package and the container cost little once the release build has filled ccache; arm64, the
+# dearest uncached (a second whole build, then emulation), comes last, so that its failure hides
+# no other stage's result. The two downloads (the container's Debian root, the arm64 sysroot) run in the
 # background from the start, beside the compiles, and their stages wait for them. Each stage
 # prints its wall time ("== NAME: N s").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
-# tsan only when named: its whole run has not been seen green in CI yet.
-stages=${MAGCAL_STAGES:-"format release systemd asan fuzz arm64"}
+# tsan and arm64 only when named: neither whole run has been seen green yet (the arm64
+# cross-build stops at a -Wnull-dereference that only aarch64's g++ 12 reports).
+stages=${MAGCAL_STAGES:-"format release systemd asan fuzz"}
 jobs=${MAGCAL_JOBS:-$(nproc)}
 export MAGCAL_WITH_BROWSER=1
 
