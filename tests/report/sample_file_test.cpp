@@ -21,9 +21,9 @@ struct ReadCase {
 SampleFile read(const std::string& text, const std::vector<std::string>& columns = {},
                 bool skip_bad = false) {
   std::istringstream in(text);
-  SampleFileOptions options;
-  options.columns = columns;
-  options.skip_bad = skip_bad;
+  // Built in one go: assigning the columns to a default-made options set off aarch64 g++ 12's
+  // -Wnull-dereference inside the vector's copy-assignment (a false positive; amd64's is quiet).
+  const SampleFileOptions options{columns, skip_bad};
   return read_sample_file(in, options);
 }
 
