@@ -14,9 +14,9 @@
 # order above whatever the order named. Cheap before dear, so that a failure shows early: the
 # package and the container cost little once the release build has filled ccache; arm64, the
 # dearest uncached (a second whole build, then emulation), comes last, so that its failure hides
-# no other stage's result. The two downloads (the container's Debian root, the arm64 sysroot) run in the
-# background from the start, beside the compiles, and their stages wait for them. Each stage
-# prints its wall time ("== NAME: N s").
+# no other stage's result. The two downloads (the container's Debian root, the arm64 sysroot)
+# run in the background from the start, beside the compiles, and their stages wait for them.
+# Each stage prints its wall time ("== NAME: N s").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
