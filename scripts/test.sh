@@ -21,7 +21,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
 # tsan and arm64 only when named: neither whole run has been seen green yet (the arm64
-# cross-build stops at a -Wnull-dereference that only aarch64's g++ 12 reports).
+# cross-build's one whole attempt stopped at a -Wnull-dereference false positive of aarch64's
+# g++ 12, since avoided, with about 48 of its 115 files still to compile).
 stages=${MAGCAL_STAGES:-"format release systemd asan fuzz"}
 jobs=${MAGCAL_JOBS:-$(nproc)}
 export MAGCAL_WITH_BROWSER=1
