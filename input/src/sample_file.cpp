@@ -610,7 +610,8 @@ class LineStream {
         too_long();
         rest = {};
       }
-      std::memmove(buffer_.get(), rest.data(), rest.size());
+      // memmove's source may not be null even for 0 bytes, and an emptied view's is.
+      if (!rest.empty()) std::memmove(buffer_.get(), rest.data(), rest.size());
       held = rest.size();
     }
   }
@@ -646,7 +647,7 @@ SampleFile read_sample_text(std::string_view all, const SampleFileOptions& optio
   LineStream lines(reader);
   lines.run([&all](char* into, std::size_t room) {
     const std::size_t got = std::min(room, all.size());
-    std::memcpy(into, all.data(), got);
+    if (got > 0) std::memcpy(into, all.data(), got);
     all.remove_prefix(got);
     return got;
   });
