@@ -97,6 +97,18 @@ done
 # (see the hot-plug step).
 
 # ---------------------------------------------------------------- 3. boot and check
+# The container's PID 1: nspawn's first child is a short-lived helper in the host's PID
+# namespace that forks the container's init and exits; taking whichever child pgrep saw first
+# raced with that exit. The init is the child in another PID namespace.
+container_init() {
+  local host_ns p
+  host_ns=$(readlink /proc/self/ns/pid)
+  for p in $(pgrep -P "$nspawn_pid" || true); do
+    [[ $(readlink "/proc/$p/ns/pid" 2>/dev/null) == pid:* && $(readlink "/proc/$p/ns/pid") != "$host_ns" ]] &&
+      { echo "$p"; return 0; }
+  done
+  return 0
+}
 boot() {
   systemd-nspawn -q -D "$root" --register=no --keep-unit --system-call-filter=bpf --boot \
     --console=passive >>"$work/console.log" 2>&1 &
@@ -106,9 +118,14 @@ boot() {
   deadline=$((SECONDS + 60))
   leader=""
   until [[ -n $leader ]] && [[ $(ct systemctl is-system-running --wait 2>/dev/null) =~ ^(running|degraded)$ ]]; do
-    [[ -n $leader ]] || leader=$(pgrep -P "$nspawn_pid" | head -n 1 || true)
+    [[ -n $leader && -e /proc/$leader/ns/pid ]] || leader=$(container_init)
     kill -0 "$nspawn_pid" 2>/dev/null || { cat "$work/console.log" >&2; fail "the container exited"; }
-    ((SECONDS < deadline)) || { ct systemctl --failed --no-pager >&2 || true; fail "boot did not finish in 60 s"; }
+    ((SECONDS < deadline)) || {
+      echo "container init: ${leader:-none found}" >&2
+      [[ -z $leader ]] || ct systemctl --failed --no-pager >&2 || true
+      tail -n 40 "$work/console.log" >&2
+      fail "boot did not finish in 60 s"
+    }
     sleep 0.1
   done
   figure "boot_to_running_s" "$(python3 -c "print(f'{($(date +%s%N) - $t0) / 1e9:.2f}')")"
