@@ -4,7 +4,7 @@
 #   scripts/arm64-stage.sh [BUILD_DIR]        (default build/arm64)
 # The sysroot of :arm64 packages is cached in BUILD_DIR/sysroot (see scripts/arm64-sysroot.sh).
 # Which tests run is decided by their label, set in tests/<area>/CMakeLists.txt; the areas left
-# out say why next to their tests.
+# out say why next to their tests, and a test of a labelled area kept out is labelled not_arm64.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 build=$(realpath -m "${1:-build/arm64}")
@@ -34,7 +34,7 @@ echo "arm64: cross-build $((SECONDS - began)) s"
 # Emulation is ~5-20x slower than native: one test at a time per core, generous timeouts.
 began=$SECONDS
 scripts/qemu-arm64-run.sh "$sysroot" \
-  ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900 -L arm64
+  ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900 -L arm64 -LE not_arm64
 echo "arm64: tests under qemu $((SECONDS - began)) s"
 
 # The fit must give the same figures on arm64: the [accuracy] and [honesty] lines that

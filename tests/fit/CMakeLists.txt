@@ -12,8 +12,16 @@ target_link_libraries(fit_test PRIVATE magcal_fit GTest::gtest_main magcal_warni
 target_compile_definitions(fit_test PRIVATE MAGCAL_TESTDATA_DIR="${MAGCAL_TESTDATA_DIR}")
 gtest_discover_tests(fit_test DISCOVERY_TIMEOUT 60)
 
-add_executable(fit_accuracy_test fit_accuracy_test.cpp fit_model_choice_test.cpp)
+add_executable(fit_accuracy_test fit_accuracy_test.cpp)
 target_link_libraries(fit_accuracy_test PRIVATE magcal_fit GTest::gtest_main magcal_warnings)
 # ~40 fits at N = 1e5 and ~700 smaller ones: seconds when optimised (CI's sanitizer build is
 # optimised too, -O2 with ASan/UBSan).
 gtest_discover_tests(fit_accuracy_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 LABELS slow)
+
+# Not in the arm64 subset (label not_arm64): ~500 fits, 54 of them at N = 1e5, ~4 s natively and
+# minutes under qemu-user, through the same arithmetic whose figures the arm64 stage compares with
+# amd64's (fit_accuracy_test's [accuracy] and [honesty] lines).
+add_executable(fit_model_choice_test fit_model_choice_test.cpp)
+target_link_libraries(fit_model_choice_test PRIVATE magcal_fit GTest::gtest_main magcal_warnings)
+gtest_discover_tests(fit_model_choice_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 LABELS slow
+  not_arm64)
