@@ -1,3 +1,5 @@
+# Also runs under qemu-user in CI's arm64 stage (scripts/arm64-stage.sh selects label arm64).
+set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(cli_option_table_test option_table_test.cpp)
 target_link_libraries(cli_option_table_test PRIVATE magcal_cli magcal_warnings GTest::gtest_main)
 gtest_discover_tests(cli_option_table_test)
