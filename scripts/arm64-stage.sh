@@ -23,6 +23,7 @@ if command -v ccache >/dev/null; then
 fi
 # -O2 as in RelWithDebInfo but without -g: nobody debugs these binaries, writing the debug info
 # is a large part of compiling Eigen, Asio and httplib, and -g never changes the code GCC makes.
+# (The tests add line tables, -g1: tests/CMakeLists.txt.)
 cmake -S . -B "$build" -DCMAKE_TOOLCHAIN_FILE="$PWD/cmake/aarch64-linux-gnu.cmake" \
   -DMAGCAL_ARM64_SYSROOT="$sysroot" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_WERROR=ON \
   "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O2 -DNDEBUG" "-DCMAKE_C_FLAGS_RELWITHDEBINFO=-O2 -DNDEBUG" \

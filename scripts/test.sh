@@ -115,7 +115,10 @@ fi
 
 if has asan; then
   stage "asan: the suite under AddressSanitizer + UndefinedBehaviorSanitizer"
-  build build/asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_SANITIZE=ON -DMAGCAL_BUILD_BENCH=OFF
+  # -g1: the reports need file and line, not variables, and full debug info costs ~40 % of a
+  # compile's CPU here (measured on a test file, see tests/CMakeLists.txt).
+  build build/asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_SANITIZE=ON -DMAGCAL_BUILD_BENCH=OFF \
+    "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O2 -g1 -DNDEBUG" "-DCMAKE_C_FLAGS_RELWITHDEBINFO=-O2 -g1 -DNDEBUG"
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
     ctest --test-dir build/asan --output-on-failure -j "$jobs" --timeout 900 -LE "no_sanitizer|systemd"
   stage_done asan
