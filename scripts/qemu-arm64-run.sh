@@ -26,8 +26,8 @@ mask='\xff\xff\xff\xff\xff\xff\xff\x00\xff\xff\xff\xff\xff\xff\xff\xff\xfe\xff\x
 rule=":magcal-aarch64:M::$magic:$mask:$qemu:F"
 
 export QEMU_LD_PREFIX=$sysroot
-# Inside: root of the new user namespace (mapped to the caller), free to mount binfmt_misc.
-exec unshare --user --map-root-user --mount --fork -- bash -c '
+# Inside: root of the new user namespace, free to mount binfmt_misc.
+inside='
   set -euo pipefail
   mount -t binfmt_misc binfmt_misc /proc/sys/fs/binfmt_misc || {
     echo "qemu-arm64-run: cannot mount a private binfmt_misc (needs Linux >= 6.7 and user namespaces)" >&2
@@ -36,4 +36,24 @@ exec unshare --user --map-root-user --mount --fork -- bash -c '
   printf "%s" "$1" >/proc/sys/fs/binfmt_misc/register
   shift
   exec "$@"
-' qemu-arm64-run "$rule" "$@"
+'
+if [[ $(id -u) -ne 0 ]]; then
+  exec unshare --user --map-root-user --mount --fork -- bash -c "$inside" qemu-arm64-run "$rule" "$@"
+fi
+# As root, ids 0-65535 are mapped onto themselves rather than root alone, so that the tests that
+# drop to nobody (setpriv, chown to 65534) can inside. util-linux's --map-users needs newuidmap
+# (package uidmap); root may write the maps itself. The namespace is the unshare process's; its
+# child waits for the maps (a /proc file's size is 0: it reads a line), then execs again, because an exec while its uid was still unmapped
+# dropped its capabilities and one as the mapped root regains them.
+unshare --user --mount --fork -- bash -c '
+  until read -r _ </proc/self/uid_map && read -r _ </proc/self/gid_map; do sleep 0.01; done
+  exec bash -c "$@"' qemu-arm64-run "$inside" qemu-arm64-run "$rule" "$@" &
+holder=$!
+own_ns=$(readlink /proc/self/ns/user)
+until [[ $(readlink "/proc/$holder/ns/user" 2>/dev/null || echo gone) != "$own_ns" ]]; do
+  kill -0 "$holder" 2>/dev/null || { wait "$holder"; exit; }
+  sleep 0.01
+done
+echo "0 0 65536" >"/proc/$holder/uid_map"
+echo "0 0 65536" >"/proc/$holder/gid_map"
+wait "$holder"

@@ -120,8 +120,12 @@ TEST(Lifecycle, APortHeldByAnotherProcessIsWaitedForAndOpenedWhenFree) {
   ASSERT_TRUE(second.wait_healthy()) << "a busy port must not end the daemon (systemd would "
                                         "restart it in a loop)\n"
                                      << second.log_text();
-  EXPECT_TRUE(
-      wait_until([&] { return device_error(second).find("in use") != std::string::npos; }, 10s))
+  // Without CAP_SYS_ADMIN (a DynamicUser, or the user namespace of CI's arm64 stage) the first
+  // daemon's TIOCEXCL refuses the open ("in exclusive use by another process"); root passes it
+  // and meets the lock ("in use by another process").
+  EXPECT_TRUE(wait_until(
+      [&] { return device_error(second).find("use by another process") != std::string::npos; },
+      10s))
       << device_error(second);
   EXPECT_FALSE(connected(second));
 
