@@ -23,5 +23,7 @@ gtest_discover_tests(fit_accuracy_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 6
 # amd64's (fit_accuracy_test's [accuracy] and [honesty] lines).
 add_executable(fit_model_choice_test fit_model_choice_test.cpp)
 target_link_libraries(fit_model_choice_test PRIVATE magcal_fit GTest::gtest_main magcal_warnings)
+# One label only: gtest_discover_tests flattens a list-valued property, and a second label would be
+# read as a property name.
 gtest_discover_tests(fit_model_choice_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600
-  LABELS "slow;not_arm64")
+  LABELS not_arm64)
