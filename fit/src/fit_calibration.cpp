@@ -141,13 +141,33 @@ std::optional<Eigen::Matrix3d> k_from_a(const Eigen::Matrix3d& A, Form form, dou
 // magnitude: |g - 1| / |grad g| with g(m) = |L (m - b)|, L^T L = A. Isotropic sensor noise of
 // sigma gives distances of standard deviation sigma in every direction, however strong the soft
 // iron.
+// The residuals' histogram for kth_smallest: counts of the bit patterns' top 16 bits
+// (exponent and 4 mantissa bits: 1/16 of an octave per bucket), filled in the same pass.
+struct ResidualHistogram {
+  static constexpr int kShift = 48;
+  static constexpr std::uint64_t kNanFloor = 0x7FF0000000000001;  // smallest NaN above +inf
+  std::vector<std::uint32_t> count;
+  bool ordered = true;  // no NaN: the patterns order like the values
+
+  void clear() {
+    count.assign(std::size_t{1} << (64 - kShift), 0);
+    ordered = true;
+  }
+  void add(double v) {
+    const auto bits = std::bit_cast<std::uint64_t>(v);
+    ordered = ordered && bits < kNanFloor;
+    ++count[bits >> kShift];
+  }
+};
+
 void absolute_residuals(const std::vector<Eigen::Vector3d>& samples, const InputEllipsoid& e,
-                        std::vector<double>& magnitudes) {
+                        std::vector<double>& magnitudes, ResidualHistogram& histogram) {
   const Eigen::Matrix3d L =
       k_from_a(e.A, Form::symmetric, 1.0).value_or(Eigen::Matrix3d::Identity());
   const Eigen::Matrix3d LtL = L.transpose() * L;
   const double radius = mean_radius(e.A);
   magnitudes.resize(samples.size());
+  histogram.clear();
   for (std::size_t i = 0; i < samples.size(); ++i) {
     const Eigen::Vector3d d = samples[i] - e.b;
     const double g = (L * d).norm();
@@ -155,25 +175,20 @@ void absolute_residuals(const std::vector<Eigen::Vector3d>& samples, const Input
     const double gradient_times_g = (LtL * d).norm();
     magnitudes[i] =
         std::abs((g > 1e-12 && gradient_times_g > 0) ? (g - 1) * g / gradient_times_g : -radius);
+    histogram.add(magnitudes[i]);
   }
 }
 
 // The k-th smallest (0-based) of `values`: the value std::nth_element puts at k, found without
-// copying or reordering them all. Non-negative doubles order like their bit patterns, so a
-// histogram of the patterns' top 16 bits (exponent and 4 mantissa bits: 1/16 of an octave per
-// bucket) finds the bucket holding it, and only that bucket is copied to `work` and selected.
-// A NaN has no place in that order: then it is nth_element over a copy of all, as before.
-double kth_smallest(const std::vector<double>& values, std::size_t k, std::vector<double>& work) {
-  constexpr int kShift = 48;
-  constexpr std::uint64_t kNanFloor = 0x7FF0000000000001;  // the smallest NaN pattern above +inf
-  std::vector<std::uint32_t> count(std::size_t{1} << (64 - kShift), 0);
-  bool ordered = true;
-  for (double v : values) {
-    const auto bits = std::bit_cast<std::uint64_t>(v);
-    ordered = ordered && bits < kNanFloor;
-    ++count[bits >> kShift];
-  }
-  if (!ordered) {
+// copying or reordering them all. Non-negative doubles order like their bit patterns, so the
+// histogram of the patterns (made with the values) finds the bucket holding it, and only that
+// bucket is copied to `work` and selected. A NaN has no place in that order: then it is
+// nth_element over a copy of all, as before.
+double kth_smallest(const std::vector<double>& values, const ResidualHistogram& histogram,
+                    std::size_t k, std::vector<double>& work) {
+  constexpr int kShift = ResidualHistogram::kShift;
+  const std::vector<std::uint32_t>& count = histogram.count;
+  if (!histogram.ordered) {
     work = values;
     std::nth_element(work.begin(), work.begin() + static_cast<std::ptrdiff_t>(k), work.end());
     return work[k];
@@ -214,9 +229,18 @@ MomentSums total_of(const std::vector<MomentSums>& groups) {
   return total;
 }
 
-Scaling initial_scaling(const std::vector<Eigen::Vector3d>& samples) {
+// The sum of the samples: the mean's pass, which also shows whether any sample is NaN or Inf
+// (either makes the sum so).
+Eigen::Vector3d sum_of(const std::vector<Eigen::Vector3d>& samples) {
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  for (const auto& m : samples) sum += m;
+  return sum;
+}
+
+// The scaling of samples whose sum_of is `sum`.
+Scaling scaling_of(const std::vector<Eigen::Vector3d>& samples, const Eigen::Vector3d& total) {
   Scaling s;
-  for (const auto& m : samples) s.center += m;
+  s.center = total;
   s.center /= static_cast<double>(samples.size());
   double sum = 0;
   for (const auto& m : samples) sum += (m - s.center).squaredNorm();
@@ -224,8 +248,24 @@ Scaling initial_scaling(const std::vector<Eigen::Vector3d>& samples) {
   return s;
 }
 
+Scaling initial_scaling(const std::vector<Eigen::Vector3d>& samples) {
+  return scaling_of(samples, sum_of(samples));
+}
+
 std::size_t count_true(const std::vector<bool>& mask) {
   return static_cast<std::size_t>(std::count(mask.begin(), mask.end(), true));
+}
+
+// next[i] = values[i] <= limit; returns how many are set (one pass, not two).
+std::size_t select_at_most(const std::vector<double>& values, double limit,
+                           std::vector<bool>& next) {
+  std::size_t kept = 0;
+  for (std::size_t i = 0; i < values.size(); ++i) {
+    const bool in = values[i] <= limit;
+    next[i] = in;
+    kept += in ? 1 : 0;
+  }
+  return kept;
 }
 
 // The scaled coordinates and the per-group moment sums of all samples: where every model's
@@ -329,27 +369,28 @@ RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model mode
   }
   const std::size_t minimum = min_samples(model);
   std::vector<double> magnitudes;
+  ResidualHistogram histogram;
   std::vector<double> work;
   std::vector<bool> next(samples.size(), false);
   // The fit that belongs to the selection held in `moments`.
   std::optional<InputEllipsoid> fitted = current_is_model ? current : std::nullopt;
   for (int iteration = 0; iteration < kMaxOutlierIterations; ++iteration) {
-    absolute_residuals(samples, *current, magnitudes);
+    absolute_residuals(samples, *current, magnitudes, histogram);
+    std::size_t kept = 0;
     if (iteration == 0) {
       const auto keep =
           static_cast<std::size_t>(kFirstPassKeep * static_cast<double>(magnitudes.size()));
-      const double cut = kth_smallest(magnitudes, std::max<std::size_t>(keep, 1) - 1, work);
-      for (std::size_t i = 0; i < samples.size(); ++i) next[i] = magnitudes[i] <= cut;
+      const double cut =
+          kth_smallest(magnitudes, histogram, std::max<std::size_t>(keep, 1) - 1, work);
+      kept = select_at_most(magnitudes, cut, next);
     } else {
       // Scale floor: exact (noise-free) data must not lose samples to rounding.
       const double floor = 1e-9 * mean_radius(current->A);
-      const double median = kth_smallest(magnitudes, magnitudes.size() / 2, work);
+      const double median = kth_smallest(magnitudes, histogram, magnitudes.size() / 2, work);
       const double sigma = std::max(kMadToSigma * median, floor);
-      for (std::size_t i = 0; i < samples.size(); ++i) {
-        next[i] = magnitudes[i] <= kOutlierThreshold * sigma;
-      }
+      kept = select_at_most(magnitudes, kOutlierThreshold * sigma, next);
     }
-    if (count_true(next) < minimum) break;
+    if (kept < minimum) break;
     if (iteration > 0 && next == moments.selected() && fitted) break;
     const std::vector<bool> previous = moments.selected();
     moments.select(next);
@@ -473,15 +514,13 @@ void shape_of(FitResult& r) {
 // coverage, and the thinness of the calibrated samples (a ring or a narrow band leaves one
 // axis unseen). Returns the planarity, nullopt when the sphere fit fails.
 std::optional<double> verify(const std::vector<Eigen::Vector3d>& samples, FitResult& r) {
-  const auto verification = detail::fit_sphere_of(samples, &r.inlier, r.K, r.b);
-  const auto uncalibrated = detail::fit_sphere_of(samples, &r.inlier, Eigen::Matrix3d::Identity(),
-                                                  Eigen::Vector3d::Zero());
-  if (!verification || !uncalibrated) return std::nullopt;
-  r.verification = verification->sphere;
-  r.uncalibrated = uncalibrated->sphere;
-  r.coverage = detail::coverage_of(samples, &r.inlier, r.b, r.K);
+  auto spheres = detail::verification_spheres(samples, &r.inlier, r.K, r.b);
+  if (!spheres) return std::nullopt;
+  r.verification = spheres->calibrated.sphere;
+  r.uncalibrated = spheres->raw.sphere;
+  r.coverage = std::move(spheres->coverage);
   const Eigen::Vector3d spread =
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(verification->covariance)
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(spheres->calibrated.covariance)
           .eigenvalues()
           .cwiseMax(0.0)
           .cwiseSqrt();
@@ -636,28 +675,44 @@ void widen_by_model_choice(Candidate& simpler, const FitResult& reference) {
 
 namespace {
 
-// check_input, also handing out the scaling it computed (the fit's first two passes over the
-// samples) when `scaling` is not null.
+// check_input, also handing out the scaling and the starting moments it computed along the
+// way (its passes over the samples are the fit's first three) when `start` is not null.
 std::optional<FitRefusal> check_input_scaled(const std::vector<Eigen::Vector3d>& samples,
-                                             Model model, Scaling* scaling) {
+                                             Model model, StartingMoments* start) {
   const std::size_t needed = min_samples(model);
   if (samples.size() < needed) {
     return FitRefusal{RefusalCode::too_few_samples,
                       "got " + std::to_string(samples.size()) + " samples; the " +
                           to_string(model) + " model needs at least " + std::to_string(needed)};
   }
-  for (std::size_t i = 0; i < samples.size(); ++i) {
-    if (!samples[i].allFinite()) {
-      return FitRefusal{RefusalCode::non_finite_input,
-                        "sample " + std::to_string(i + 1) + " is not a finite number (NaN or Inf)"};
+  const Eigen::Vector3d total = sum_of(samples);
+  if (!total.allFinite()) {
+    for (std::size_t i = 0; i < samples.size(); ++i) {
+      if (!samples[i].allFinite()) {
+        return FitRefusal{
+            RefusalCode::non_finite_input,
+            "sample " + std::to_string(i + 1) + " is not a finite number (NaN or Inf)"};
+      }
     }
   }
-  const Scaling s = initial_scaling(samples);
-  if (scaling != nullptr) *scaling = s;
+  const Scaling s = scaling_of(samples, total);
+  // The covariance's scaled x is the moment sums' x whenever the scale is usable, so both
+  // come from one pass (group by group, each in sample order, as starting_moments adds them).
+  const bool with_moments = start != nullptr && s.scale > 0;
+  const std::size_t n = samples.size();
+  const std::size_t groups = std::min(kJackknifeGroups, n);
+  if (start != nullptr) {
+    start->scaling = s;
+    start->groups.assign(with_moments ? groups : 0, MomentSums{});
+  }
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
-  for (const auto& m : samples) {
-    const Eigen::Vector3d x = (m - s.center) / (s.scale > 0 ? s.scale : 1.0);
-    covariance += x * x.transpose();
+  for (std::size_t g = 0; g < groups; ++g) {
+    const std::size_t end = group_begin(g + 1, n, groups);
+    for (std::size_t i = group_begin(g, n, groups); i < end; ++i) {
+      const Eigen::Vector3d x = (samples[i] - s.center) / (s.scale > 0 ? s.scale : 1.0);
+      covariance += x * x.transpose();
+      if (with_moments) start->groups[g].add(x);
+    }
   }
   if (!(s.scale > 0) || !std::isfinite(s.scale) || !covariance.allFinite()) {
     return FitRefusal{RefusalCode::degenerate_geometry, "all samples are the same point"};
@@ -713,12 +768,11 @@ FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const Fi
         FitRefusal{RefusalCode::invalid_option, "the target field must be a positive number"};
     return outcome;
   }
-  Scaling scaling;
-  if (auto refusal = check_input_scaled(samples, options.model, &scaling)) {
+  StartingMoments start;
+  if (auto refusal = check_input_scaled(samples, options.model, &start)) {
     outcome.refusal = std::move(refusal);
     return outcome;
   }
-  const StartingMoments start = starting_moments(samples, scaling);
   if (options.model != Model::automatic) {
     CandidateOutcome fitted = fit_model(samples, options.model, options, start);
     if (fitted.candidate) {

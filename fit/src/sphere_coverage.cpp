@@ -1,7 +1,9 @@
 // Verification sphere fit, equal-area coverage and the enum spellings.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numbers>
+#include <span>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
@@ -12,92 +14,234 @@
 
 namespace magcal::fit {
 
+using detail::SphereWithSpread;
+
+namespace {
+
+// The band of a direction whose z over its length is z_over_length (region_of_direction).
+int band_of(double z_over_length) {
+  const int band = static_cast<int>(std::floor((z_over_length + 1.0) / 2.0 * kCoverageBands));
+  return std::clamp(band, 0, kCoverageBands - 1);
+}
+
+// The sector of longitude of a direction (region_of_direction).
+int sector_of(const Eigen::Vector3d& direction) {
+  const double longitude = std::atan2(direction.y(), direction.x());  // [-pi, pi]
+  const int sector = static_cast<int>(
+      std::floor((longitude + std::numbers::pi) / (2 * std::numbers::pi) * kCoverageSectors));
+  return std::clamp(sector, 0, kCoverageSectors - 1);
+}
+
+// Regions hit so far, by region_of_direction's rule. A direction in a band whose sectors are
+// all hit changes nothing, so its longitude (an atan2, the costliest part) is not computed:
+// on a full sphere that is nearly every sample.
+class CoverageCount {
+ public:
+  void add(const Eigen::Vector3d& direction) {
+    const double length = direction.norm();
+    if (!(length > 0) || !std::isfinite(length)) return;
+    const int band = band_of(direction.z() / length);
+    auto& hits = band_hits_[static_cast<std::size_t>(band)];
+    if (hits == kCoverageSectors) return;
+    const auto region = static_cast<std::size_t>(band * kCoverageSectors + sector_of(direction));
+    if (!hit_[region]) {
+      hit_[region] = true;
+      ++hits;
+    }
+  }
+
+  Coverage result() const {
+    Coverage coverage;
+    coverage.regions_total = kCoverageRegions;
+    coverage.hit.assign(static_cast<std::size_t>(kCoverageRegions), false);
+    for (std::size_t r = 0; r < hit_.size(); ++r) {
+      if (hit_[r]) coverage.hit[r] = true;
+    }
+    coverage.regions_hit = static_cast<int>(std::count(hit_.begin(), hit_.end(), true));
+    coverage.fraction = static_cast<double>(coverage.regions_hit) / kCoverageRegions;
+    return coverage;
+  }
+
+ private:
+  std::array<bool, kCoverageRegions> hit_{};
+  std::array<int, kCoverageBands> band_hits_{};
+};
+
+// One sphere fit of p = K (m - b) in its three passes (mean; centred sums and the solve;
+// distances), fed one sample at a time so that the verification's two fits and the coverage
+// share each pass over the samples: a pass over 1e6 samples is bound by memory, not arithmetic.
+// Each fit's sums see the same operations in the same order as when it runs alone.
+class SpherePasses {
+ public:
+  SpherePasses(const Eigen::Matrix3d& K, const Eigen::Vector3d& b) : K_(K), b_(b) {}
+
+  Eigen::Vector3d map(const Eigen::Vector3d& m) const { return K_ * (m - b_); }
+
+  // Pass 1: p = map(m).
+  void add_mapped(const Eigen::Vector3d& p) {
+    mean_ += p;
+    ++used_;
+  }
+  bool end_first_pass() {
+    if (used_ < 4) return false;
+    count_ = static_cast<double>(used_);
+    mean_ /= count_;
+    return true;
+  }
+
+  // Pass 2. Sums of x x^T, x and |x|^2 (x, |x|^2 x) in centred coordinates give the normal
+  // equations of the linear fit |x|^2 = 2 c.x + k, k = r^2 - |c|^2 (rows (2x, 1)).
+  void add_centred(const Eigen::Vector3d& m) {
+    const Eigen::Vector3d x = K_ * (m - b_) - mean_;
+    const double r2 = x.squaredNorm();
+    xx_.noalias() += x * x.transpose();
+    x_sum_ += x;
+    x_r2_ += r2 * x;
+    r2_sum_ += r2;
+  }
+  bool end_second_pass() {
+    const double scale = std::sqrt(r2_sum_ / count_);
+    if (!(scale > 0) || !std::isfinite(scale)) return false;
+    // Scale to O(1) so that the eigenvalue test below is scale-free.
+    const double s1 = 1 / scale;
+    const double s2 = s1 * s1;
+    Eigen::Matrix4d normal;
+    normal.topLeftCorner<3, 3>() = 4 * xx_ * s2;
+    normal.topRightCorner<3, 1>() = 2 * x_sum_ * s1;
+    normal.bottomLeftCorner<1, 3>() = 2 * x_sum_.transpose() * s1;
+    normal(3, 3) = count_;
+    Eigen::Vector4d rhs;
+    rhs << 2 * x_r2_ * s2 * s1, r2_sum_ * s2;
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> solver(normal);
+    if (solver.info() != Eigen::Success) return false;
+    // Samples on a plane or a line leave the sphere undetermined.
+    constexpr double kMinEigenRatio = 1e-10;
+    if (!(solver.eigenvalues()(0) > kMinEigenRatio * solver.eigenvalues()(3))) return false;
+    const Eigen::Vector4d solution = normal.ldlt().solve(rhs);
+    const Eigen::Vector3d center_offset = scale * solution.head<3>();  // from the mean
+    center_ = mean_ + center_offset;
+    return true;
+  }
+
+  // Pass 3.
+  void add_distance(const Eigen::Vector3d& m) {
+    const double distance = (K_ * (m - b_) - center_).norm();
+    distance_sum_ += distance;
+    distance_sq_sum_ += distance * distance;
+  }
+  std::optional<SphereWithSpread> result() const {
+    SphereWithSpread out;
+    out.sphere.center = center_;
+    out.sphere.radius = distance_sum_ / count_;
+    out.sphere.radius_std =
+        std::sqrt(std::max(0.0, distance_sq_sum_ / count_ - out.sphere.radius * out.sphere.radius));
+    out.covariance = xx_ / count_;
+    if (!out.sphere.center.allFinite() || !std::isfinite(out.sphere.radius) ||
+        !std::isfinite(out.sphere.radius_std)) {
+      return std::nullopt;
+    }
+    return out;
+  }
+
+ private:
+  Eigen::Matrix3d K_;
+  Eigen::Vector3d b_;
+  std::size_t used_ = 0;
+  double count_ = 0;
+  Eigen::Vector3d mean_ = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d xx_ = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d x_sum_ = Eigen::Vector3d::Zero();
+  Eigen::Vector3d x_r2_ = Eigen::Vector3d::Zero();
+  double r2_sum_ = 0;
+  Eigen::Vector3d center_ = Eigen::Vector3d::Zero();
+  double distance_sum_ = 0;
+  double distance_sq_sum_ = 0;
+};
+
+// Which samples a pass takes: those with selected[i], or all when there is no selection.
+class Selection {
+ public:
+  explicit Selection(const std::vector<bool>* selected)
+      : all_(selected == nullptr), mask_(selected != nullptr ? *selected : none()) {}
+  bool operator()(std::size_t i) const { return all_ || mask_[i]; }
+
+ private:
+  static const std::vector<bool>& none() {
+    static const std::vector<bool> empty;
+    return empty;
+  }
+  bool all_;
+  const std::vector<bool>& mask_;
+};
+
+// Runs the three passes of every fit in `fits` over the selected samples (all when selected is
+// null), counting the coverage of the first fit's mapped samples when `coverage` is not null.
+// False when a selected sample is not finite or any fit fails.
+bool run_sphere_passes(const std::vector<Eigen::Vector3d>& samples,
+                       const std::vector<bool>* selected, std::span<SpherePasses> fits,
+                       CoverageCount* coverage) {
+  const Selection chosen(selected);
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    if (!chosen(i)) continue;
+    if (!samples[i].allFinite()) return false;
+    for (std::size_t f = 0; f < fits.size(); ++f) {
+      const Eigen::Vector3d p = fits[f].map(samples[i]);
+      fits[f].add_mapped(p);
+      if (f == 0 && coverage != nullptr) coverage->add(p);
+    }
+  }
+  for (SpherePasses& fit : fits) {
+    if (!fit.end_first_pass()) return false;
+  }
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    if (!chosen(i)) continue;
+    for (SpherePasses& fit : fits) fit.add_centred(samples[i]);
+  }
+  for (SpherePasses& fit : fits) {
+    if (!fit.end_second_pass()) return false;
+  }
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    if (!chosen(i)) continue;
+    for (SpherePasses& fit : fits) fit.add_distance(samples[i]);
+  }
+  return true;
+}
+
+}  // namespace
+
 namespace detail {
 
 std::optional<SphereWithSpread> fit_sphere_of(const std::vector<Eigen::Vector3d>& samples,
                                               const std::vector<bool>* selected,
                                               const Eigen::Matrix3d& K, const Eigen::Vector3d& b) {
-  const auto chosen = [selected](std::size_t i) { return selected == nullptr || (*selected)[i]; };
-  std::size_t used = 0;
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (std::size_t i = 0; i < samples.size(); ++i) {
-    if (!chosen(i)) continue;
-    if (!samples[i].allFinite()) return std::nullopt;
-    mean += K * (samples[i] - b);
-    ++used;
-  }
-  if (used < 4) return std::nullopt;
-  const double count = static_cast<double>(used);
-  mean /= count;
-  // Sums of x x^T, x and |x|^2 (x, |x|^2 x) in centred coordinates give the normal equations
-  // of the linear fit |x|^2 = 2 c.x + k, k = r^2 - |c|^2 (rows (2x, 1)).
-  Eigen::Matrix3d xx = Eigen::Matrix3d::Zero();
-  Eigen::Vector3d x_sum = Eigen::Vector3d::Zero();
-  Eigen::Vector3d x_r2 = Eigen::Vector3d::Zero();
-  double r2_sum = 0;
-  for (std::size_t i = 0; i < samples.size(); ++i) {
-    if (!chosen(i)) continue;
-    const Eigen::Vector3d x = K * (samples[i] - b) - mean;
-    const double r2 = x.squaredNorm();
-    xx.noalias() += x * x.transpose();
-    x_sum += x;
-    x_r2 += r2 * x;
-    r2_sum += r2;
-  }
-  const double scale = std::sqrt(r2_sum / count);
-  if (!(scale > 0) || !std::isfinite(scale)) return std::nullopt;
-  // Scale to O(1) so that the eigenvalue test below is scale-free.
-  const double s1 = 1 / scale;
-  const double s2 = s1 * s1;
-  Eigen::Matrix4d normal;
-  normal.topLeftCorner<3, 3>() = 4 * xx * s2;
-  normal.topRightCorner<3, 1>() = 2 * x_sum * s1;
-  normal.bottomLeftCorner<1, 3>() = 2 * x_sum.transpose() * s1;
-  normal(3, 3) = count;
-  Eigen::Vector4d rhs;
-  rhs << 2 * x_r2 * s2 * s1, r2_sum * s2;
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> solver(normal);
-  if (solver.info() != Eigen::Success) return std::nullopt;
-  // Samples on a plane or a line leave the sphere undetermined.
-  constexpr double kMinEigenRatio = 1e-10;
-  if (!(solver.eigenvalues()(0) > kMinEigenRatio * solver.eigenvalues()(3))) return std::nullopt;
-  const Eigen::Vector4d solution = normal.ldlt().solve(rhs);
-  SphereWithSpread out;
-  const Eigen::Vector3d center_offset = scale * solution.head<3>();  // from the mean
-  out.sphere.center = mean + center_offset;
-  double sum = 0;
-  double sum_sq = 0;
-  for (std::size_t i = 0; i < samples.size(); ++i) {
-    if (!chosen(i)) continue;
-    const double distance = (K * (samples[i] - b) - out.sphere.center).norm();
-    sum += distance;
-    sum_sq += distance * distance;
-  }
-  out.sphere.radius = sum / count;
-  out.sphere.radius_std =
-      std::sqrt(std::max(0.0, sum_sq / count - out.sphere.radius * out.sphere.radius));
-  out.covariance = xx / count;
-  if (!out.sphere.center.allFinite() || !std::isfinite(out.sphere.radius) ||
-      !std::isfinite(out.sphere.radius_std)) {
-    return std::nullopt;
-  }
-  return out;
+  std::array<SpherePasses, 1> fit{SpherePasses(K, b)};
+  if (!run_sphere_passes(samples, selected, fit, nullptr)) return std::nullopt;
+  return fit[0].result();
+}
+
+std::optional<VerificationSpheres> verification_spheres(const std::vector<Eigen::Vector3d>& samples,
+                                                        const std::vector<bool>* selected,
+                                                        const Eigen::Matrix3d& K,
+                                                        const Eigen::Vector3d& b) {
+  std::array<SpherePasses, 2> fits{
+      SpherePasses(K, b), SpherePasses(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero())};
+  CoverageCount coverage;
+  if (!run_sphere_passes(samples, selected, fits, &coverage)) return std::nullopt;
+  auto calibrated = fits[0].result();
+  auto raw = fits[1].result();
+  if (!calibrated || !raw) return std::nullopt;
+  return VerificationSpheres{*calibrated, *raw, coverage.result()};
 }
 
 Coverage coverage_of(const std::vector<Eigen::Vector3d>& samples, const std::vector<bool>* selected,
                      const Eigen::Vector3d& center, const Eigen::Matrix3d& K) {
-  Coverage coverage;
-  coverage.regions_total = kCoverageRegions;
-  coverage.hit.assign(static_cast<std::size_t>(kCoverageRegions), false);
+  CoverageCount coverage;
+  const Selection chosen(selected);
   for (std::size_t i = 0; i < samples.size(); ++i) {
-    if (selected != nullptr && !(*selected)[i]) continue;
-    const int region = coverage_region(samples[i], K, center);
-    if (region >= 0) coverage.hit[static_cast<std::size_t>(region)] = true;
+    if (!chosen(i)) continue;
+    coverage.add(K * (samples[i] - center));
   }
-  coverage.regions_hit =
-      static_cast<int>(std::count(coverage.hit.begin(), coverage.hit.end(), true));
-  coverage.fraction = static_cast<double>(coverage.regions_hit) / kCoverageRegions;
-  return coverage;
+  return coverage.result();
 }
 
 }  // namespace detail
@@ -112,14 +256,7 @@ std::optional<SphereFit> fit_sphere(const std::vector<Eigen::Vector3d>& samples)
 int region_of_direction(const Eigen::Vector3d& direction) {
   const double length = direction.norm();
   if (!(length > 0) || !std::isfinite(length)) return -1;
-  const double z = direction.z() / length;
-  int band = static_cast<int>(std::floor((z + 1.0) / 2.0 * kCoverageBands));
-  band = std::clamp(band, 0, kCoverageBands - 1);
-  const double longitude = std::atan2(direction.y(), direction.x());  // [-pi, pi]
-  int sector = static_cast<int>(
-      std::floor((longitude + std::numbers::pi) / (2 * std::numbers::pi) * kCoverageSectors));
-  sector = std::clamp(sector, 0, kCoverageSectors - 1);
-  return band * kCoverageSectors + sector;
+  return band_of(direction.z() / length) * kCoverageSectors + sector_of(direction);
 }
 
 int coverage_region(const Eigen::Vector3d& sample, const Eigen::Matrix3d& K,

@@ -20,6 +20,20 @@ std::optional<SphereWithSpread> fit_sphere_of(const std::vector<Eigen::Vector3d>
                                               const std::vector<bool>* selected,
                                               const Eigen::Matrix3d& K, const Eigen::Vector3d& b);
 
+// A fit's verification: sphere fits of the selected samples calibrated (K (m - b)) and raw, and
+// the coverage of the calibrated ones, from three passes over the samples instead of seven.
+struct VerificationSpheres {
+  SphereWithSpread calibrated;
+  SphereWithSpread raw;
+  Coverage coverage;
+};
+
+// nullopt when either sphere fit fails (fit_sphere_of).
+std::optional<VerificationSpheres> verification_spheres(const std::vector<Eigen::Vector3d>& samples,
+                                                        const std::vector<bool>* selected,
+                                                        const Eigen::Matrix3d& K,
+                                                        const Eigen::Vector3d& b);
+
 // compute_coverage over the selected samples.
 Coverage coverage_of(const std::vector<Eigen::Vector3d>& samples, const std::vector<bool>* selected,
                      const Eigen::Vector3d& center, const Eigen::Matrix3d& K);
