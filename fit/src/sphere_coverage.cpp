@@ -75,7 +75,19 @@ class SpherePasses {
  public:
   SpherePasses(const Eigen::Matrix3d& K, const Eigen::Vector3d& b) : K_(K), b_(b) {}
 
-  Eigen::Vector3d map(const Eigen::Vector3d& m) const { return K_ * (m - b_); }
+  // The fit of the raw samples (K = I, b = 0) without the product: I (m - 0) differs from m
+  // at most in the sign of a zero, which no sum below can keep (they start at +0, and
+  // +0 + -0 = +0), so the result is the same to the bit.
+  static SpherePasses raw() {
+    SpherePasses passes(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero());
+    passes.identity_ = true;
+    return passes;
+  }
+
+  Eigen::Vector3d map(const Eigen::Vector3d& m) const {
+    if (identity_) return m;
+    return K_ * (m - b_);
+  }
 
   // Pass 1: p = map(m).
   void add_mapped(const Eigen::Vector3d& p) {
@@ -92,7 +104,7 @@ class SpherePasses {
   // Pass 2. Sums of x x^T, x and |x|^2 (x, |x|^2 x) in centred coordinates give the normal
   // equations of the linear fit |x|^2 = 2 c.x + k, k = r^2 - |c|^2 (rows (2x, 1)).
   void add_centred(const Eigen::Vector3d& m) {
-    const Eigen::Vector3d x = K_ * (m - b_) - mean_;
+    const Eigen::Vector3d x = map(m) - mean_;
     const double r2 = x.squaredNorm();
     xx_.noalias() += x * x.transpose();
     x_sum_ += x;
@@ -125,7 +137,7 @@ class SpherePasses {
 
   // Pass 3.
   void add_distance(const Eigen::Vector3d& m) {
-    const double distance = (K_ * (m - b_) - center_).norm();
+    const double distance = (map(m) - center_).norm();
     distance_sum_ += distance;
     distance_sq_sum_ += distance * distance;
   }
@@ -146,6 +158,7 @@ class SpherePasses {
  private:
   Eigen::Matrix3d K_;
   Eigen::Vector3d b_;
+  bool identity_ = false;  // K_ = I and b_ = 0
   std::size_t used_ = 0;
   double count_ = 0;
   Eigen::Vector3d mean_ = Eigen::Vector3d::Zero();
@@ -223,8 +236,7 @@ std::optional<VerificationSpheres> verification_spheres(const std::vector<Eigen:
                                                         const std::vector<bool>* selected,
                                                         const Eigen::Matrix3d& K,
                                                         const Eigen::Vector3d& b) {
-  std::array<SpherePasses, 2> fits{
-      SpherePasses(K, b), SpherePasses(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero())};
+  std::array<SpherePasses, 2> fits{SpherePasses(K, b), SpherePasses::raw()};
   CoverageCount coverage;
   if (!run_sphere_passes(samples, selected, fits, &coverage)) return std::nullopt;
   auto calibrated = fits[0].result();
