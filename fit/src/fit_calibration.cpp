@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <span>
 #include <string>
 #include <utility>
 
@@ -14,6 +15,7 @@
 #include "ellipsoid_als.hpp"
 #include "fit_internal.hpp"
 #include "magcal/fit/fit.hpp"
+#include "scratch_buffer.hpp"
 #include "sphere_internal.hpp"
 #include "verdict.hpp"
 
@@ -161,12 +163,11 @@ struct ResidualHistogram {
 };
 
 void absolute_residuals(const std::vector<Eigen::Vector3d>& samples, const InputEllipsoid& e,
-                        std::vector<double>& magnitudes, ResidualHistogram& histogram) {
+                        std::span<double> magnitudes, ResidualHistogram& histogram) {
   const Eigen::Matrix3d L =
       k_from_a(e.A, Form::symmetric, 1.0).value_or(Eigen::Matrix3d::Identity());
   const Eigen::Matrix3d LtL = L.transpose() * L;
   const double radius = mean_radius(e.A);
-  magnitudes.resize(samples.size());
   histogram.clear();
   for (std::size_t i = 0; i < samples.size(); ++i) {
     const Eigen::Vector3d d = samples[i] - e.b;
@@ -184,12 +185,12 @@ void absolute_residuals(const std::vector<Eigen::Vector3d>& samples, const Input
 // histogram of the patterns (made with the values) finds the bucket holding it, and only that
 // bucket is copied to `work` and selected. A NaN has no place in that order: then it is
 // nth_element over a copy of all, as before.
-double kth_smallest(const std::vector<double>& values, const ResidualHistogram& histogram,
+double kth_smallest(std::span<const double> values, const ResidualHistogram& histogram,
                     std::size_t k, std::vector<double>& work) {
   constexpr int kShift = ResidualHistogram::kShift;
   const std::vector<std::uint32_t>& count = histogram.count;
   if (!histogram.ordered) {
-    work = values;
+    work.assign(values.begin(), values.end());
     std::nth_element(work.begin(), work.begin() + static_cast<std::ptrdiff_t>(k), work.end());
     return work[k];
   }
@@ -257,8 +258,7 @@ std::size_t count_true(const std::vector<bool>& mask) {
 }
 
 // next[i] = values[i] <= limit; returns how many are set (one pass, not two).
-std::size_t select_at_most(const std::vector<double>& values, double limit,
-                           std::vector<bool>& next) {
+std::size_t select_at_most(std::span<const double> values, double limit, std::vector<bool>& next) {
   std::size_t kept = 0;
   for (std::size_t i = 0; i < values.size(); ++i) {
     const bool in = values[i] <= limit;
@@ -368,7 +368,8 @@ RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model mode
     return out;
   }
   const std::size_t minimum = min_samples(model);
-  std::vector<double> magnitudes;
+  detail::ScratchBuffer residuals(samples.size());
+  const std::span<double> magnitudes = residuals.values();
   ResidualHistogram histogram;
   std::vector<double> work;
   std::vector<bool> next(samples.size(), false);
