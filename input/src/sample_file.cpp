@@ -71,10 +71,48 @@ enum class NumberKind {
   not_a_number,  // anything else (including empty)
 };
 
+// Clinger's fast path (W. D. Clinger, "How to read floating point numbers accurately", PLDI
+// 1990): a plain decimal [-]ddd[.ddd] of at most 15 digits is an integer w < 2^53 over 10^f,
+// f <= 15, both exact doubles, and IEEE division rounds w / 10^f correctly: the double
+// from_chars gives, at a third of its cost on "%.2f" logs (perf: from_chars was 16 % of a
+// 1e6-line `magcal fit`). Anything else (exponents, longer numbers, inf, nan) returns false
+// and goes to from_chars.
+bool parse_short_decimal(std::string_view text, double& value) {
+  static constexpr double kPowersOfTen[] = {1e0, 1e1, 1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                                            1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
+  constexpr int kMaxDigits = 15;  // 10^15 < 2^53: every such integer is an exact double
+  const auto is_digit = [](char c) { return c >= '0' && c <= '9'; };
+  std::size_t i = 0;
+  const bool negative = !text.empty() && text.front() == '-';
+  if (negative) i = 1;
+  std::uint64_t whole = 0;
+  int digits = 0;
+  int fraction_digits = 0;
+  const std::size_t integer_begin = i;
+  for (; i < text.size() && is_digit(text[i]) && digits <= kMaxDigits; ++i, ++digits) {
+    whole = whole * 10 + static_cast<std::uint64_t>(text[i] - '0');
+  }
+  if (i == integer_begin) return false;
+  if (i < text.size() && text[i] == '.') {
+    const std::size_t fraction_begin = ++i;
+    for (; i < text.size() && is_digit(text[i]) && digits <= kMaxDigits;
+         ++i, ++digits, ++fraction_digits) {
+      whole = whole * 10 + static_cast<std::uint64_t>(text[i] - '0');
+    }
+    if (i == fraction_begin) return false;
+  }
+  if (i != text.size() || digits > kMaxDigits) return false;
+  const double magnitude =
+      static_cast<double>(whole) / kPowersOfTen[static_cast<std::size_t>(fraction_digits)];
+  value = negative ? -magnitude : magnitude;
+  return true;
+}
+
 NumberKind parse_number(std::string_view text, double& value) {
   if (text.empty()) return NumberKind::not_a_number;
   // from_chars rejects a leading '+', which some loggers write.
   if (text.front() == '+' && text.size() > 1 && text[1] != '-') text.remove_prefix(1);
+  if (parse_short_decimal(text, value)) return NumberKind::finite;
   const char* first = text.data();
   const char* last = text.data() + text.size();
   const auto [ptr, ec] = std::from_chars(first, last, value);

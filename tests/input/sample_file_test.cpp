@@ -1,5 +1,9 @@
 // The sample-file reader: table-driven, each row a file's text and what the reader must make
 // of it.
+#include <bit>
+#include <cstdint>
+#include <cstdlib>
+#include <random>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -68,6 +72,37 @@ TEST(SampleFile, ReadsTheSeparatorsAndNumberFormatsOfTheTable) {
       EXPECT_EQ(file.samples[i], c.expected[i]) << "sample " << i;
     }
     EXPECT_EQ(file.skipped_lines, 0u);
+  }
+}
+
+// The reader's short-decimal fast path must give libc's strtod's double, to the bit (the sign of
+// a zero too), on both sides of its 15-digit limit, with leading zeros and without a fraction.
+TEST(SampleFile, ReadsEveryPlainDecimalToTheBitAsStrtodDoes) {
+  std::mt19937_64 random(15);
+  const auto digits = [&random](int count) {
+    std::string out;
+    for (int i = 0; i < count; ++i) out += static_cast<char>('0' + random() % 10);
+    return out;
+  };
+  std::string text;
+  std::vector<double> expected;
+  for (int line = 0; line < 20000; ++line) {
+    for (int axis = 0; axis < 3; ++axis) {
+      const int whole = 1 + static_cast<int>(random() % 17);
+      const int fraction = static_cast<int>(random() % 18);
+      std::string number = (random() % 2 != 0 ? "-" : "") + digits(whole);
+      if (fraction > 0) number += "." + digits(fraction);
+      if (random() % 16 == 0) number = random() % 2 != 0 ? "-0.00" : "0";
+      text += number + (axis < 2 ? " " : "\n");
+      expected.push_back(std::strtod(number.c_str(), nullptr));
+    }
+  }
+  const SampleFile file = read_sample_text(text, SampleFileOptions{});
+  ASSERT_EQ(file.samples.size() * 3, expected.size());
+  for (std::size_t i = 0; i < expected.size(); ++i) {
+    const double got = file.samples[i / 3](static_cast<Eigen::Index>(i % 3));
+    ASSERT_EQ(std::bit_cast<std::uint64_t>(got), std::bit_cast<std::uint64_t>(expected[i]))
+        << "number " << i << ": " << got << " against " << expected[i];
   }
 }
 
