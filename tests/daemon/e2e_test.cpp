@@ -2,86 +2,34 @@
 // BridgeSimulator frames written into the master), driven over real HTTP.
 #include <gtest/gtest.h>
 #include <signal.h>
-#include <sys/mount.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
-#include <atomic>
 #include <filesystem>
 #include <fstream>
-#include <thread>
 
 #include "daemon_harness.hpp"
+#include "daemon_on.hpp"
 #include "magcal/sim/simulator.hpp"
+#include "process_run.hpp"
+#include "sim_bridge.hpp"
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
+using magcal::testing::Bridge;
+using magcal::testing::connected;
+using magcal::testing::daemon_on;
 using magcal::testing::DaemonConfig;
 using magcal::testing::DaemonProcess;
+using magcal::testing::exit_code;
 using magcal::testing::PtyPair;
+using magcal::testing::session_samples;
+using magcal::testing::start_healthy;
 using magcal::testing::TempDir;
 using magcal::testing::wait_until;
 using nlohmann::json;
-
-namespace {
-
-// A bridge: frames of the simulated sensor (its default truth; full sphere) into a pty master.
-class Bridge {
- public:
-  explicit Bridge(std::uint64_t seed = 1) : simulator_(options(seed)) {}
-  void send(PtyPair& pty, int frames) {
-    std::vector<std::uint8_t> bytes;
-    for (int i = 0; i < frames; ++i) simulator_.next_frame(bytes);
-    pty.write(bytes);
-  }
-
- private:
-  static magcal::sim::SimOptions options(std::uint64_t seed) {
-    magcal::sim::SimOptions o;
-    o.seed = seed;
-    return o;
-  }
-  magcal::sim::BridgeSimulator simulator_;
-};
-
-std::uint64_t session_samples(const DaemonProcess& daemon) {
-  const json status = daemon.status();
-  if (!status.is_object() || !status["session"].is_object()) return 0;
-  return status["session"]["samples"].get<std::uint64_t>();
-}
-
-bool connected(const DaemonProcess& daemon) {
-  const json status = daemon.status();
-  return status.is_object() && status["device"]["connected"] == true;
-}
-
-void start_healthy(DaemonProcess& daemon) {
-  daemon.start();
-  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
-}
-
-// Starts a daemon on `device`, waits until it has the device open.
-std::unique_ptr<DaemonProcess> daemon_on(const std::string& device,
-                                         std::vector<std::string> extra = {},
-                                         fs::path state_dir = {}) {
-  DaemonConfig config;
-  config.args = {"--device", device, "--format", "binary"};
-  config.args.insert(config.args.end(), extra.begin(), extra.end());
-  config.state_dir = std::move(state_dir);
-  auto daemon = std::make_unique<DaemonProcess>(config);
-  daemon->start();
-  EXPECT_TRUE(daemon->wait_healthy()) << daemon->log_text();
-  EXPECT_TRUE(wait_until([&] { return connected(*daemon); }, 5s)) << daemon->log_text();
-  return daemon;
-}
-
-int exit_code(int wait_status) {
-  return WIFEXITED(wait_status) ? WEXITSTATUS(wait_status) : -1;
-}
-
-}  // namespace
 
 TEST(Daemon, CollectStopFitResultAndTheErrorPaths) {
   PtyPair pty;
@@ -212,82 +160,6 @@ TEST(Daemon, SigtermMidSessionExitsCleanlyAndLosesNothing) {
   EXPECT_EQ(session["stop_reason"], "daemon_restart");
 }
 
-TEST(Daemon, Kill9LosesAtMostOneSecondOfSamples) {
-  PtyPair pty;
-  TempDir state("magcald-state");
-  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
-  ASSERT_EQ(daemon->post("/start").status, 201);
-  // Stream at 160 Hz (the HMC5883L's fastest single-measurement rate) from a thread.
-  constexpr int kRateHz = 160;
-  std::atomic<bool> streaming{true};
-  std::atomic<int> sent{0};
-  std::thread streamer([&] {
-    Bridge bridge;
-    auto next = std::chrono::steady_clock::now();
-    while (streaming) {
-      bridge.send(pty, 1);
-      ++sent;
-      next += std::chrono::microseconds(1'000'000 / kRateHz);
-      std::this_thread::sleep_until(next);
-    }
-  });
-  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) >= 400; }, 10s));
-  const std::uint64_t seen_before_kill = session_samples(*daemon);
-  daemon->kill9();
-  streaming = false;
-  streamer.join();
-
-  daemon->start();
-  ASSERT_TRUE(daemon->wait_healthy()) << daemon->log_text();
-  const json session = daemon->status()["session"];
-  const auto recovered = session["samples"].get<std::uint64_t>();
-  EXPECT_EQ(session["stop_reason"], "daemon_restart");
-  EXPECT_LE(recovered, static_cast<std::uint64_t>(sent.load()));
-  EXPECT_GE(recovered + kRateHz, seen_before_kill)
-      << "lost more than one second: " << seen_before_kill << " seen, " << recovered << " on disk";
-}
-
-TEST(Daemon, UnplugIsSeenAtOnceCostsNoCpuAndReplugResumesTheSession) {
-  TempDir dir("magcald-link");
-  const fs::path link = dir.path() / "bridge";
-  auto pty = std::make_unique<PtyPair>();
-  fs::create_symlink(pty->slave_path(), link);
-  auto daemon = daemon_on(link.string());
-  const auto started = daemon->post("/start");
-  ASSERT_EQ(started.status, 201);
-  Bridge bridge;
-  bridge.send(*pty, 200);
-  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 200; }, 10s));
-
-  // The cable is pulled: udev removes the by-id link, the tty goes. The link goes first: left
-  // pointing at the dead /dev/pts/N, a retry would open whatever pty the kernel hands that
-  // number to next (another test's, in a parallel run) and the frames below would be lost.
-  fs::remove(link);
-  pty->close_master();
-  EXPECT_TRUE(wait_until([&] { return !connected(*daemon); }, 2s))
-      << "still connected 2 s after the unplug";
-  const json down = daemon->status();
-  EXPECT_TRUE(down["device"]["error"].is_string());
-  const double cpu_before = daemon->cpu_seconds();
-  std::this_thread::sleep_for(2s);
-  const double cpu_used = daemon->cpu_seconds() - cpu_before;
-  EXPECT_LT(cpu_used, 0.2) << "the daemon spins while the device is away";
-  EXPECT_EQ(daemon->get("/health").status, 200);  // HTTP keeps answering
-
-  // Replug: a new pty appears and udev links it at the same path.
-  pty = std::make_unique<PtyPair>();
-  fs::create_symlink(pty->slave_path(), link);
-  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 5s)) << daemon->log_text();
-  bridge.send(*pty, 100);
-  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 300; }, 10s))
-      << daemon->status().dump();
-  const json up = daemon->status();
-  EXPECT_EQ(up["session"]["id"], started.json()["id"]);
-  EXPECT_EQ(up["session"]["state"], "collecting");
-  EXPECT_EQ(up["device"]["reconnects"], 1);
-  EXPECT_EQ(up["counters"]["frames_ok"], 300);  // cumulative over both connections
-}
-
 TEST(Daemon, DeviceAbsentAtStartIsWaitedFor) {
   TempDir dir("magcald-link");
   const fs::path link = dir.path() / "bridge";
@@ -352,111 +224,6 @@ TEST(Daemon, ConfigFileErrorsAreNamedAndFlagsOverrideTheFile) {
   EXPECT_EQ(good.status()["device"]["path"], pty.slave_path());
   // And the file's stale-after took effect: nothing was sent, so it turns stale fast.
   EXPECT_TRUE(wait_until([&] { return good.status()["device"]["stale"] == true; }, 3s));
-}
-
-TEST(Daemon, SilentDeviceIsStaleUntilItSendsAgain) {
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {"--stale-after", "0.3"});
-  ASSERT_TRUE(wait_until([&] { return daemon->status()["device"]["stale"] == true; }, 3s));
-  Bridge bridge;
-  bridge.send(pty, 5);
-  EXPECT_TRUE(wait_until([&] { return daemon->status()["device"]["stale"] == false; }, 2s));
-  EXPECT_TRUE(wait_until([&] { return daemon->status()["device"]["stale"] == true; }, 3s));
-  EXPECT_NE(daemon->get("/metrics").body.find("magcal_device_stale 1"), std::string::npos);
-}
-
-TEST(Daemon, UnwritableStateDirIsReportedAndCollectionGoesOnInMemory) {
-  TempDir dir("magcald-state");
-  const fs::path not_a_dir = dir.path() / "state";
-  std::ofstream(not_a_dir) << "a file where the state dir should be\n";
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, not_a_dir);
-  const json storage = daemon->status()["storage"];
-  EXPECT_EQ(storage["ok"], false);
-  EXPECT_TRUE(storage["error"].is_string());
-  ASSERT_EQ(daemon->post("/start").status, 201);
-  Bridge bridge;
-  bridge.send(pty, 400);
-  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 400; }, 10s));
-  EXPECT_EQ(daemon->post("/stop").status, 200);
-  EXPECT_EQ(daemon->post("/fit").status, 200);
-  EXPECT_EQ(daemon->status()["storage"]["ok"], false);
-  EXPECT_NE(daemon->get("/metrics").body.find("magcal_storage_ok 0"), std::string::npos);
-}
-
-TEST(Daemon, FullDiskIsReportedAndCollectionGoesOnInMemory) {
-  TempDir dir("magcald-full");
-  const fs::path state = dir.path() / "state";
-  fs::create_directory(state);
-  // A 64 KiB tmpfs fills within seconds. Mounting needs CAP_SYS_ADMIN; where that is missing
-  // the same failure is provoked by replacing the session's directory, so the writes of
-  // session.json fail instead (ENOTDIR).
-  const bool mounted = ::mount("tmpfs", state.c_str(), "tmpfs", 0, "size=64k") == 0;
-  struct Unmount {
-    const fs::path& path;
-    bool mounted;
-    ~Unmount() {
-      if (mounted) ::umount2(path.c_str(), MNT_DETACH);  // also when an assertion returns early
-    }
-  } unmount{state, mounted};
-  PtyPair pty;
-  {
-    auto daemon = daemon_on(pty.slave_path(), {}, state);
-    const auto started = daemon->post("/start");
-    ASSERT_EQ(started.status, 201);
-    Bridge bridge;
-    constexpr int kFrames = 6000;  // ~ 6000 lines of ~20 bytes: twice the tmpfs
-    if (!mounted) {
-      const fs::path session_dir = state / "sessions" / started.json()["id"].get<std::string>();
-      fs::remove_all(session_dir);
-      std::ofstream(session_dir) << "not a directory\n";
-    }
-    for (int sent = 0; sent < kFrames; sent += 500) {
-      bridge.send(pty, 500);
-      ASSERT_TRUE(
-          wait_until([&] { return session_samples(*daemon) == std::uint64_t(sent + 500); }, 10s));
-    }
-    ASSERT_EQ(daemon->post("/stop").status, 200);
-    const json storage = daemon->status()["storage"];
-    EXPECT_EQ(storage["ok"], false) << storage.dump();
-    EXPECT_TRUE(storage["error"].is_string());
-    EXPECT_EQ(daemon->status()["session"]["samples"], kFrames);
-    EXPECT_EQ(daemon->post("/fit").status, 200);
-    EXPECT_TRUE(daemon->running());
-  }
-}
-
-TEST(Daemon, DamagedStateFilesAreSetAsideNotFatal) {
-  TempDir state("magcald-state");
-  PtyPair pty;
-  std::string id;
-  {
-    auto daemon = daemon_on(pty.slave_path(), {}, state.path());
-    id = daemon->post("/start").json()["id"];
-    Bridge bridge;
-    bridge.send(pty, 100);
-    ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 100; }, 10s));
-    ASSERT_EQ(daemon->post("/stop").status, 200);
-    daemon->kill9();
-  }
-  const fs::path session_dir = state.path() / "sessions" / id;
-  std::ofstream(session_dir / "session.json") << "{\"id\": 12, \"state\": [";
-  std::ofstream(session_dir / "samples.csv", std::ios::app) << "1,2,three\n4,5";
-  DaemonConfig config;
-  config.args = {"--device", pty.slave_path()};
-  config.state_dir = state.path();
-  DaemonProcess daemon(config);
-  start_healthy(daemon);
-  const json status = daemon.status();
-  EXPECT_EQ(status["session"]["id"], id);
-  EXPECT_EQ(status["session"]["samples"], 100);
-  EXPECT_EQ(status["storage"]["torn_lines_dropped"], 1);
-  EXPECT_EQ(status["storage"]["set_aside"].size(), 2u) << status["storage"].dump();
-  EXPECT_NE(daemon.log_text().find("set aside"), std::string::npos);
-  bool found_corrupt = false;
-  for (const auto& entry : fs::directory_iterator(session_dir))
-    found_corrupt |= entry.path().filename().string().rfind("session.json.corrupt-", 0) == 0;
-  EXPECT_TRUE(found_corrupt);
 }
 
 TEST(Daemon, TellsSystemdReadyStatusAndWatchdog) {

@@ -29,10 +29,6 @@ std::string random_bytes(std::size_t size, std::uint32_t seed, bool allow_newlin
   return bytes;
 }
 
-void write_text(const fs::path& path, const std::string& text) {
-  std::ofstream(path, std::ios::binary | std::ios::trunc) << text;
-}
-
 struct DamageCase {
   const char* name;
   // Damages the state dir; returns the path (relative to the state dir) expected to be set
@@ -254,6 +250,42 @@ TEST_P(CorruptState, StartsSetsTheFileAsideAndReportsIt) {
   EXPECT_EQ(parse_samples_csv(read_text(state.path() / "sessions" / id / "samples.csv")).size(),
             20u);
   EXPECT_TRUE(daemon.running());
+}
+
+// Two files of the session a kill -9 interrupted are damaged at once (session.json cut inside
+// an array, samples.csv with a malformed line and a torn last one): both are set aside, the
+// torn line is counted, the session and its samples come back from what was good.
+TEST(CorruptState, TwoDamagedFilesAtOnceAreBothSetAsideAndTheTornLineCounted) {
+  TempDir state("magcal-corrupt");
+  PtyPair pty;
+  std::string id;
+  {
+    auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+    id = daemon->post("/start").json()["id"];
+    Bridge bridge(52);
+    bridge.send(pty, 100);
+    ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 100; }, 10s));
+    ASSERT_EQ(daemon->post("/stop").status, 200);
+    daemon->kill9();
+  }
+  const fs::path session_dir = state.path() / "sessions" / id;
+  write_text(session_dir / "session.json", "{\"id\": 12, \"state\": [");
+  std::ofstream(session_dir / "samples.csv", std::ios::app) << "1,2,three\n4,5";
+  DaemonConfig config;
+  config.args = {"--device", pty.slave_path()};
+  config.state_dir = state.path();
+  DaemonProcess daemon(config);
+  magcal::testing::start_healthy(daemon);
+  const json status = daemon.status();
+  EXPECT_EQ(status["session"]["id"], id);
+  EXPECT_EQ(status["session"]["samples"], 100);
+  EXPECT_EQ(status["storage"]["torn_lines_dropped"], 1);
+  EXPECT_EQ(status["storage"]["set_aside"].size(), 2u) << status["storage"].dump();
+  EXPECT_NE(daemon.log_text().find("set aside"), std::string::npos);
+  bool found_corrupt = false;
+  for (const auto& entry : fs::directory_iterator(session_dir))
+    found_corrupt |= entry.path().filename().string().rfind("session.json.corrupt-", 0) == 0;
+  EXPECT_TRUE(found_corrupt);
 }
 
 INSTANTIATE_TEST_SUITE_P(Damage, CorruptState, ::testing::ValuesIn(kCases),

@@ -62,6 +62,10 @@ TEST(SilentDevice, IsStaleButConnectedAndRecoversWhenFramesReturn) {
   EXPECT_TRUE(wait_until([&] { return session_samples(*daemon) == 50 + streamer.written(); }, 2s))
       << daemon->status().dump();
   EXPECT_EQ(daemon->status()["counters"]["sequence_gaps"], 0);
+
+  // Silent again: stale again, and /metrics says so as well as /status.
+  EXPECT_TRUE(wait_until([&] { return daemon->status()["device"]["stale"] == true; }, 3s));
+  EXPECT_NE(daemon->get("/metrics").body.find("magcal_device_stale 1"), std::string::npos);
 }
 
 TEST(FloodingDevice, CountersClimbMemoryStaysBoundedAndStatusAnswers) {

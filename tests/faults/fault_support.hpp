@@ -1,7 +1,6 @@
-// Helpers of the fault tests: the test plays a USB bridge by writing BridgeSimulator
-// binary frames (sequence-numbered, so every frame is accounted for) into a pty master, on a
-// paced thread when a test needs a live stream, and reads the daemon back over HTTP, from its
-// state dir and from /proc. Built on tests/support's harness (DaemonProcess, PtyPair, TempDir).
+// Helpers of the fault tests, which play a USB bridge (tests/support/sim_bridge.hpp) and read
+// the daemon back over HTTP, from its state dir and from /proc: what it kept compared with what
+// was sent, its fds and ptys, a clean exit. Built on tests/support's harness.
 #pragma once
 
 #include <poll.h>
@@ -28,138 +27,29 @@
 #include <gtest/gtest.h>
 
 #include "daemon_harness.hpp"
-#include "magcal/sim/simulator.hpp"
+#include "daemon_on.hpp"
+#include "sim_bridge.hpp"
+#include "text_files.hpp"
 
 namespace magcal::faults {
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
+using magcal::testing::Bridge;
+using magcal::testing::connected;
 using magcal::testing::DaemonConfig;
 using magcal::testing::DaemonProcess;
 using magcal::testing::PtyPair;
+using magcal::testing::read_text;
+using magcal::testing::Reading;
+using magcal::testing::session_samples;
+using magcal::testing::Streamer;
 using magcal::testing::TempDir;
 using magcal::testing::wait_until;
+using magcal::testing::write_while;
+using magcal::testing::write_text;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
-
-// One reading as the daemon stores it (counts).
-struct Reading {
-  double x = 0, y = 0, z = 0;
-  bool operator==(const Reading&) const = default;
-};
-
-// The simulated sensor (thesis K_m, b_m, full sphere) behind a bridge speaking the binary format.
-// Remembers every reading it emitted, in order, so a test can check what the daemon kept is
-// exactly a prefix of what was sent.
-class Bridge {
- public:
-  explicit Bridge(std::uint64_t seed = 1) : simulator_(options(seed)) {}
-
-  // The bytes of the next `frames` frames; their readings are appended to sent().
-  std::vector<std::uint8_t> frames(int frames) {
-    std::vector<std::uint8_t> bytes;
-    std::lock_guard lock(mutex_);
-    for (int i = 0; i < frames; ++i) {
-      const auto frame = simulator_.next_frame(bytes);
-      sent_.push_back({frame.x, frame.y, frame.z});
-    }
-    return bytes;
-  }
-  void send(PtyPair& pty, int count) { pty.write(frames(count)); }
-  std::vector<Reading> sent() const {
-    std::lock_guard lock(mutex_);
-    return sent_;
-  }
-  std::size_t sent_count() const {
-    std::lock_guard lock(mutex_);
-    return sent_.size();
-  }
-  // Forget what was sent so far (a new session starts counting here).
-  void clear_sent() {
-    std::lock_guard lock(mutex_);
-    sent_.clear();
-  }
-
- private:
-  static sim::SimOptions options(std::uint64_t seed) {
-    sim::SimOptions o;
-    o.seed = seed;
-    o.format = protocol::Format::binary;
-    return o;
-  }
-  sim::BridgeSimulator simulator_;
-  mutable std::mutex mutex_;
-  std::vector<Reading> sent_;
-};
-
-// Writes all of `bytes` to `fd`, waiting for room at most 50 ms at a time and giving up when
-// `keep_going` turns false (the daemon may be dead and the pty buffer full). True when all went.
-inline bool write_while(int fd, const std::vector<std::uint8_t>& bytes,
-                        const std::atomic<bool>& keep_going) {
-  std::size_t done = 0;
-  while (done < bytes.size()) {
-    if (!keep_going) return false;
-    struct pollfd waiting = {fd, POLLOUT, 0};
-    if (::poll(&waiting, 1, 50) <= 0) continue;
-    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (n < 0) {
-      if (errno == EINTR || errno == EAGAIN) continue;
-      return false;
-    }
-    done += static_cast<std::size_t>(n);
-  }
-  return true;
-}
-
-// A bridge streaming one frame every 1/rate_hz on its own thread (catching up after a stall,
-// as a real bridge's FIFO would). stop() returns promptly even if nobody reads the pty.
-class Streamer {
- public:
-  Streamer(Bridge& bridge, int master_fd, double rate_hz)
-      : bridge_(bridge),
-        master_fd_(master_fd),
-        period_(std::chrono::nanoseconds(static_cast<long>(1e9 / rate_hz))) {
-    thread_ = std::thread([this] { run(); });
-  }
-  ~Streamer() { stop(); }
-  Streamer(const Streamer&) = delete;
-  Streamer& operator=(const Streamer&) = delete;
-
-  void stop() {
-    running_ = false;
-    if (thread_.joinable()) thread_.join();
-  }
-  // Frames fully written into the pty so far.
-  std::uint64_t written() const { return written_; }
-
- private:
-  void run() {
-    auto next = Clock::now();
-    while (running_) {
-      if (!write_while(master_fd_, bridge_.frames(1), running_)) break;
-      ++written_;
-      next += period_;
-      std::this_thread::sleep_until(next);
-    }
-  }
-  Bridge& bridge_;
-  const int master_fd_;
-  const std::chrono::nanoseconds period_;
-  std::atomic<bool> running_{true};
-  std::atomic<std::uint64_t> written_{0};
-  std::thread thread_;
-};
-
-inline std::uint64_t session_samples(const DaemonProcess& daemon) {
-  const json status = daemon.status();
-  if (!status.is_object() || !status["session"].is_object()) return 0;
-  return status["session"]["samples"].get<std::uint64_t>();
-}
-
-inline bool connected(const DaemonProcess& daemon) {
-  const json status = daemon.status();
-  return status.is_object() && status["device"]["connected"] == true;
-}
 
 // Environment for a daemon whose RSS a test measures. Under AddressSanitizer freed memory sits
 // in a quarantine (256 MB by default) instead of being reused, so RSS would climb with every
@@ -191,22 +81,15 @@ inline void expect_clean_exit(DaemonProcess& daemon) {
                                                                << daemon.log_text().substr(0, 8000);
 }
 
-// A daemon on `device` (binary format), healthy and with the device open.
+// A daemon on `device` that serves counts, so what it serves compares exactly with the frames
+// sent (no gain conversion).
 inline std::unique_ptr<DaemonProcess> daemon_on(const std::string& device,
                                                 const std::vector<std::string>& extra = {},
                                                 const fs::path& state_dir = {},
                                                 const std::vector<std::string>& env = {}) {
-  DaemonConfig config;
-  // Counts, so what is served compares exactly with the frames sent (no gain conversion).
-  config.args = {"--device", device, "--format", "binary", "--units", "counts"};
-  config.args.insert(config.args.end(), extra.begin(), extra.end());
-  config.state_dir = state_dir;
-  config.env = env;
-  auto daemon = std::make_unique<DaemonProcess>(config);
-  daemon->start();
-  EXPECT_TRUE(daemon->wait_healthy()) << daemon->log_text();
-  EXPECT_TRUE(wait_until([&] { return connected(*daemon); }, 5s)) << daemon->log_text();
-  return daemon;
+  std::vector<std::string> args = {"--units", "counts"};
+  args.insert(args.end(), extra.begin(), extra.end());
+  return magcal::testing::daemon_on(device, args, state_dir, env);
 }
 
 // Parses "x,y,z" CSV (header first) into readings; a malformed line fails the test.
@@ -234,13 +117,6 @@ inline std::vector<Reading> parse_samples_csv(const std::string& text) {
     readings.push_back(r);
   }
   return readings;
-}
-
-inline std::string read_text(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream text;
-  text << in.rdbuf();
-  return text.str();
 }
 
 // True when `kept` is exactly the first kept.size() readings of `sent`.

@@ -15,6 +15,10 @@ constexpr int kWarmUpCycles = 3;  // first allocations of the reconnect path hap
 // would be 100 of them. Under ASan its allocator's own bookkeeping grows too (measured +13 MB
 // over the cycles even without its quarantine); the exit's leak check covers that build.
 constexpr std::size_t kRssGrowthLimitKb = kUnderAsan ? 32768 : 2048;
+// While the device is away the daemon waits for it (inotify and a capped retry timer); 0.2 s
+// of CPU in a 2 s window is far above that and far below a retry loop without a pause.
+constexpr auto kAwayWindow = std::chrono::seconds(2);
+constexpr double kAwayCpuLimitSeconds = 0.2;
 
 TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
   TempDir dir("magcal-replug");
@@ -29,8 +33,10 @@ TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
 
   std::uint64_t expected = 0;
   std::uint64_t cycles_done = 0;
-  // One cycle: unplug, see it, replug at the same path, see it, stream, see the samples.
-  auto cycle = [&]() -> ::testing::AssertionResult {
+  // One cycle: unplug, see it, replug at the same path, see it, stream, see the samples. With
+  // `check_away`, also what the daemon does while the device is away: it names the error, keeps
+  // answering HTTP and does not spin.
+  auto cycle = [&](bool check_away = false) -> ::testing::AssertionResult {
     // As udev on a remove event: the link goes with the tty. The link first: a retry through a
     // link to the dead /dev/pts/N would open whichever pty gets that number next (another
     // test's, in a parallel run).
@@ -38,6 +44,19 @@ TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
     pty->close_master();
     if (!wait_until([&] { return !connected(*daemon); }, 2s))
       return ::testing::AssertionFailure() << "unplug not seen within 2 s";
+    if (check_away) {
+      const json down = daemon->status();
+      if (!down["device"]["error"].is_string())
+        return ::testing::AssertionFailure() << "no device error while away: " << down.dump();
+      const double cpu_before = daemon->cpu_seconds();
+      std::this_thread::sleep_for(kAwayWindow);
+      const double cpu_used = daemon->cpu_seconds() - cpu_before;
+      if (cpu_used >= kAwayCpuLimitSeconds)
+        return ::testing::AssertionFailure()
+               << "the daemon spins while the device is away: " << cpu_used << " s CPU in 2 s";
+      if (daemon->get("/health").status != 200)
+        return ::testing::AssertionFailure() << "/health stopped answering while away";
+    }
     pty = std::make_unique<PtyPair>();
     fs::create_symlink(pty->slave_path(), link);
     if (!wait_until([&] { return connected(*daemon); }, 3s))
@@ -62,7 +81,7 @@ TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
   bridge.send(*pty, kFramesPerCycle);
   expected += kFramesPerCycle;
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == expected; }, 5s));
-  for (int i = 0; i < kWarmUpCycles; ++i) ASSERT_TRUE(cycle()) << "warm-up cycle " << i;
+  for (int i = 0; i < kWarmUpCycles; ++i) ASSERT_TRUE(cycle(i == 0)) << "warm-up cycle " << i;
 
   const std::size_t fds_before = settled_fd_count(*daemon);
   const std::size_t rss_before_kb = daemon->vm_rss_kb();

@@ -230,5 +230,28 @@ TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable
   EXPECT_EQ(daemon->get("/result").json(), served);
 }
 
+// Not a mount: the state dir's path is a regular file, so nothing under it can be made
+// (ENOTDIR) from the start, even for root. Collection and fits go on in memory and both /status
+// and /metrics say the storage is not ok.
+TEST(StorageFaults, UnwritableStateDirIsReportedAndCollectionGoesOnInMemory) {
+  TempDir dir("magcald-state");
+  const fs::path not_a_dir = dir.path() / "state";
+  write_text(not_a_dir, "a file where the state dir should be\n");
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, not_a_dir);
+  const json storage = daemon->status()["storage"];
+  EXPECT_EQ(storage["ok"], false);
+  EXPECT_TRUE(storage["error"].is_string());
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  Bridge bridge(73);
+  bridge.send(pty, 400);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 400; }, 10s));
+  EXPECT_EQ(daemon->post("/stop").status, 200);
+  EXPECT_EQ(daemon->post("/fit").status, 200);
+  EXPECT_EQ(daemon->status()["storage"]["ok"], false);
+  EXPECT_NE(daemon->get("/metrics").body.find("magcal_storage_ok 0"), std::string::npos);
+  EXPECT_TRUE(daemon->running());
+}
+
 }  // namespace
 }  // namespace magcal::faults

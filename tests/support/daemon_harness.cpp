@@ -284,4 +284,15 @@ double DaemonProcess::cpu_seconds() const {
   return static_cast<double>(utime + stime) / static_cast<double>(sysconf(_SC_CLK_TCK));
 }
 
+std::uint64_t session_samples(const DaemonProcess& daemon) {
+  const nlohmann::json status = daemon.status();
+  if (!status.is_object() || !status["session"].is_object()) return 0;
+  return status["session"]["samples"].get<std::uint64_t>();
+}
+
+bool connected(const DaemonProcess& daemon) {
+  const nlohmann::json status = daemon.status();
+  return status.is_object() && status["device"]["connected"] == true;
+}
+
 }  // namespace magcal::testing

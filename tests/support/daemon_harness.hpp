@@ -4,6 +4,7 @@
 //   DaemonProcess  fork/exec magcald with a temp state dir and a free port, wait for /health,
 //                  signals, kill -9, its stderr in a file, its fd count, RSS and CPU time
 //   HttpResult / http_get / http_post   a thin httplib::Client wrapper with JSON parsing
+//   session_samples / connected          what /status says of the session and the device
 #pragma once
 
 #include <sys/types.h>
@@ -148,5 +149,10 @@ class DaemonProcess {
   std::optional<std::string> token_;
   int run_ = 0;  // increments per start(), so each run has its own log file
 };
+
+// The current session's sample count per /status (0 when there is none or it did not answer).
+std::uint64_t session_samples(const DaemonProcess& daemon);
+// True when /status says the device is open.
+bool connected(const DaemonProcess& daemon);
 
 }  // namespace magcal::testing

@@ -1,0 +1,14 @@
+// Whole files as strings, byte for byte (binary mode: a test's damaged file keeps its NULs).
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+namespace magcal::testing {
+
+// The file's bytes; "" when it cannot be read.
+std::string read_text(const std::filesystem::path& path);
+// Replaces the file's contents with `text`.
+void write_text(const std::filesystem::path& path, const std::string& text);
+
+}  // namespace magcal::testing
