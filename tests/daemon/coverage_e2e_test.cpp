@@ -9,14 +9,12 @@
 #include <vector>
 
 #include "daemon_harness.hpp"
+#include "daemon_on.hpp"
 #include "magcal/sim/simulator.hpp"
+#include "sim_bridge.hpp"
 
 using namespace std::chrono_literals;
-using magcal::testing::DaemonConfig;
-using magcal::testing::DaemonProcess;
-using magcal::testing::PtyPair;
-using magcal::testing::TempDir;
-using magcal::testing::wait_until;
+using namespace magcal::testing;  // the harness of tests/support
 using nlohmann::json;
 
 namespace {
@@ -24,22 +22,7 @@ namespace {
 // An 80-degree cap of the simulated device's default truth: half the sphere or so, where raw
 // directions around a sphere fit's centre and the calibrated ones disagree the most.
 std::vector<std::uint8_t> cap_frames(int count) {
-  magcal::sim::SimOptions o = magcal::sim::parse_sim_spec("rate=0,seed=21,cap=80");
-  magcal::sim::BridgeSimulator simulator(o);
-  std::vector<std::uint8_t> bytes;
-  for (int i = 0; i < count; ++i) simulator.next_frame(bytes);
-  return bytes;
-}
-
-std::unique_ptr<DaemonProcess> daemon_on(const std::string& device,
-                                         const std::filesystem::path& state) {
-  DaemonConfig config;
-  config.args = {"--device", device, "--format", "binary"};
-  config.state_dir = state;
-  auto daemon = std::make_unique<DaemonProcess>(config);
-  daemon->start();
-  EXPECT_TRUE(daemon->wait_healthy()) << daemon->log_text();
-  return daemon;
+  return Bridge(magcal::sim::parse_sim_spec("rate=0,seed=21,cap=80")).frames(count);
 }
 
 // The parts of a coverage object that say which regions were hit.
@@ -54,8 +37,7 @@ json regions(const json& coverage) {
 TEST(Coverage, StatusLiveFitResultAndHistoryCountTheSameRegions) {
   TempDir state("magcal-coverage");
   PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), state.path());
-  ASSERT_TRUE(wait_until([&] { return daemon->status()["device"]["connected"] == true; }, 10s));
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
   const auto started = daemon->post("/start");
   ASSERT_EQ(started.status, 201) << started.body;
   const std::string id = started.json()["id"];
@@ -91,7 +73,7 @@ TEST(Coverage, StatusLiveFitResultAndHistoryCountTheSameRegions) {
   // The history read back by a restarted daemon says the same.
   daemon->send_signal(SIGTERM);
   ASSERT_TRUE(daemon->wait_exit(20s).has_value());
-  daemon = daemon_on(pty.slave_path(), state.path());
+  daemon = daemon_on(pty.slave_path(), {}, state.path());
   EXPECT_EQ(regions(daemon->get("/sessions/" + id).json()["coverage"]), result);
   EXPECT_EQ(regions(daemon->get("/sessions/" + id + "/result").json()["coverage"]), result);
 }

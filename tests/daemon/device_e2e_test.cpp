@@ -17,10 +17,7 @@
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
-using magcal::testing::DaemonConfig;
-using magcal::testing::DaemonProcess;
-using magcal::testing::PtyPair;
-using magcal::testing::wait_until;
+using namespace magcal::testing;  // the harness of tests/support
 using nlohmann::json;
 
 namespace {

@@ -18,17 +18,7 @@
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
-using magcal::testing::Bridge;
-using magcal::testing::connected;
-using magcal::testing::daemon_on;
-using magcal::testing::DaemonConfig;
-using magcal::testing::DaemonProcess;
-using magcal::testing::exit_code;
-using magcal::testing::PtyPair;
-using magcal::testing::session_samples;
-using magcal::testing::start_healthy;
-using magcal::testing::TempDir;
-using magcal::testing::wait_until;
+using namespace magcal::testing;  // the harness of tests/support
 using nlohmann::json;
 
 TEST(Daemon, CollectStopFitResultAndTheErrorPaths) {

@@ -8,30 +8,14 @@
 #include <vector>
 
 #include "daemon_harness.hpp"
-#include "magcal/sim/simulator.hpp"
+#include "daemon_on.hpp"
+#include "sim_bridge.hpp"
 
 using namespace std::chrono_literals;
-using magcal::testing::DaemonConfig;
-using magcal::testing::DaemonProcess;
-using magcal::testing::HttpResult;
-using magcal::testing::PtyPair;
-using magcal::testing::wait_until;
+using namespace magcal::testing;  // the harness of tests/support
 using nlohmann::json;
 
 namespace {
-
-std::uint64_t session_samples(const DaemonProcess& daemon) {
-  const json status = daemon.status();
-  if (!status.is_object() || !status["session"].is_object()) return 0;
-  return status["session"]["samples"].get<std::uint64_t>();
-}
-
-// Sends `frames` frames of the simulated bridge (full sphere) into the pty master.
-void send_frames(magcal::sim::BridgeSimulator& bridge, PtyPair& pty, int frames) {
-  std::vector<std::uint8_t> bytes;
-  for (int i = 0; i < frames; ++i) bridge.next_frame(bytes);
-  pty.write(bytes);
-}
 
 // The CSV's lines after its header.
 std::vector<std::string> rows(const std::string& csv) {
@@ -52,21 +36,13 @@ std::string header_of(const HttpResult& reply, const std::string& name) {
 
 class SamplesFrom : public ::testing::Test {
  protected:
-  void SetUp() override {
-    DaemonConfig config;
-    config.args = {"--device", pty.slave_path(), "--format", "binary"};
-    daemon = std::make_unique<DaemonProcess>(config);
-    daemon->start();
-    ASSERT_TRUE(daemon->wait_healthy()) << daemon->log_text();
-    ASSERT_TRUE(wait_until([&] { return daemon->status()["device"]["connected"] == true; }, 10s))
-        << daemon->log_text();
-  }
+  void SetUp() override { daemon = daemon_on(pty.slave_path()); }
 
   // Starts a session and waits until it holds `frames` samples; returns its id.
   std::string collect(int frames) {
     const auto started = daemon->post("/start");
     EXPECT_EQ(started.status, 201) << started.body;
-    send_frames(bridge, pty, frames);
+    bridge.send(pty, frames);
     EXPECT_TRUE(wait_until(
         [&] { return session_samples(*daemon) == static_cast<std::uint64_t>(frames); }, 20s))
         << daemon->log_text();
@@ -74,7 +50,7 @@ class SamplesFrom : public ::testing::Test {
   }
 
   PtyPair pty;
-  magcal::sim::BridgeSimulator bridge{magcal::sim::SimOptions{}};
+  Bridge bridge;
   std::unique_ptr<DaemonProcess> daemon;
 };
 
@@ -134,7 +110,7 @@ TEST_F(SamplesFrom, PollingFromTheNextIndexAddsUpToTheWholeCollectingSession) {
   ASSERT_EQ(first.status, 200);
   EXPECT_EQ(header_of(first, "X-Magcal-Session"), id);
   ASSERT_EQ(header_of(first, "X-Magcal-Samples-Next"), "120");
-  send_frames(bridge, pty, 80);
+  bridge.send(pty, 80);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 200; }, 20s));
   const auto second = daemon->get("/samples?from=120");
   EXPECT_EQ(header_of(second, "X-Magcal-Session"), id);

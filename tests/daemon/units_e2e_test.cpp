@@ -7,13 +7,12 @@
 #include <vector>
 
 #include "daemon_harness.hpp"
+#include "daemon_on.hpp"
 #include "magcal/sim/simulator.hpp"
+#include "sim_bridge.hpp"
 
 using namespace std::chrono_literals;
-using magcal::testing::DaemonConfig;
-using magcal::testing::DaemonProcess;
-using magcal::testing::PtyPair;
-using magcal::testing::wait_until;
+using namespace magcal::testing;  // the harness of tests/support
 using nlohmann::json;
 
 namespace {
@@ -25,35 +24,13 @@ std::vector<std::uint8_t> frames(std::uint8_t gain_code, int count, std::uint64_
   o.seed = seed;
   o.rate_hz = 0;
   o.gain_code = gain_code;
-  magcal::sim::BridgeSimulator simulator(o);
-  std::vector<std::uint8_t> bytes;
-  for (int i = 0; i < count; ++i) simulator.next_frame(bytes);
-  return bytes;
+  return Bridge(o).frames(count);
 }
 
 // The default HMC5883L's truth in uT (the same at every gain).
 magcal::sim::TrueCalibration truth_ut() {
   return magcal::sim::true_calibration({}, magcal::protocol::Chip::hmc5883l, 1,
                                        magcal::Unit::microtesla);
-}
-
-std::uint64_t session_samples(const DaemonProcess& daemon) {
-  const json status = daemon.status();
-  if (!status.is_object() || !status["session"].is_object()) return 0;
-  return status["session"]["samples"].get<std::uint64_t>();
-}
-
-std::unique_ptr<DaemonProcess> daemon_on(const std::string& device,
-                                         std::vector<std::string> extra = {}) {
-  DaemonConfig config;
-  config.args = {"--device", device, "--format", "binary"};
-  config.args.insert(config.args.end(), extra.begin(), extra.end());
-  auto daemon = std::make_unique<DaemonProcess>(config);
-  daemon->start();
-  EXPECT_TRUE(daemon->wait_healthy()) << daemon->log_text();
-  EXPECT_TRUE(wait_until([&] { return daemon->status()["device"]["connected"] == true; }, 10s))
-      << daemon->log_text();
-  return daemon;
 }
 
 // Collects 500 frames at gain 2 then 500 at gain 5 into one session and stops it.

@@ -35,19 +35,7 @@ namespace magcal::faults {
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
-using magcal::testing::Bridge;
-using magcal::testing::connected;
-using magcal::testing::DaemonConfig;
-using magcal::testing::DaemonProcess;
-using magcal::testing::PtyPair;
-using magcal::testing::read_text;
-using magcal::testing::Reading;
-using magcal::testing::session_samples;
-using magcal::testing::Streamer;
-using magcal::testing::TempDir;
-using magcal::testing::wait_until;
-using magcal::testing::write_while;
-using magcal::testing::write_text;
+using namespace magcal::testing;  // the harness of tests/support
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 

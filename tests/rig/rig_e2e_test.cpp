@@ -1,94 +1,25 @@
 // Rig integration end to end: the real magcald (its built-in simulated bridge) and the real
 // `magcal` binary. Acceptance is judged on what the simulator's sensor really gives; the limits
-// below are wide enough for any healthy rotation and far from what a cap or heavy noise gives.
-#include <fcntl.h>
+// (rig_limits.hpp) are wide enough for any healthy rotation and far from what a cap or heavy
+// noise gives.
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 
 #include "daemon_harness.hpp"
+#include "process_run.hpp"
+#include "rig_limits.hpp"
+#include "text_files.hpp"
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
-using magcal::testing::DaemonConfig;
-using magcal::testing::DaemonProcess;
-using magcal::testing::TempDir;
-using magcal::testing::wait_until;
+using namespace magcal::testing;  // the harness of tests/support
 using nlohmann::json;
 
 namespace {
-
-// Healthy: a full-sphere rotation with the simulator's 3.6-count noise gives radius_std < 0.015,
-// |center| < 0.01 and coverage > 0.8 (measured; see fit/README.md for the accuracy figures).
-constexpr const char* kRigLimits =
-    "[acceptance]\n"
-    "radius_std_max = 0.04\n"
-    "center_max = 0.05\n"
-    "radius_min = 0.95\n"
-    "radius_max = 1.05\n"
-    "coverage_min = 0.6\n"
-    "verdicts = good|marginal\n";
-
-std::string slurp(const fs::path& path) {
-  std::ifstream in(path);
-  std::ostringstream text;
-  text << in.rdbuf();
-  return text.str();
-}
-
-void write_file(const fs::path& path, const std::string& text) {
-  std::ofstream(path) << text;
-}
-
-struct RunResult {
-  int exit_code = -1;
-  std::string out;
-  std::string err;
-};
-
-// Starts a program with stdout and stderr into files in `scratch` (no shell).
-pid_t spawn(const std::vector<std::string>& args, const fs::path& scratch) {
-  const fs::path out = scratch / "stdout", err = scratch / "stderr";
-  const pid_t pid = fork();
-  if (pid == 0) {
-    const int o = open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
-    const int e = open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
-    dup2(o, 1);
-    dup2(e, 2);
-    std::vector<char*> argv;
-    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    execv(argv[0], argv.data());
-    _exit(127);
-  }
-  return pid;
-}
-
-// Waits up to 90 s for a spawned program; kills it after that.
-RunResult finish(pid_t pid, const fs::path& scratch) {
-  const fs::path out = scratch / "stdout", err = scratch / "stderr";
-  RunResult result;
-  int status = 0;
-  const bool done = wait_until([&] { return waitpid(pid, &status, WNOHANG) == pid; }, 90s);
-  if (!done) {
-    kill(pid, SIGKILL);
-    waitpid(pid, &status, 0);
-  }
-  result.exit_code = done && WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  result.out = slurp(out);
-  result.err = slurp(err);
-  return result;
-}
-
-RunResult run(const std::vector<std::string>& args, const fs::path& scratch) {
-  return finish(spawn(args, scratch), scratch);
-}
 
 std::unique_ptr<DaemonProcess> rig_daemon(const std::string& device, const fs::path& config,
                                           fs::path state_dir = {}) {
@@ -111,20 +42,13 @@ std::string collect(DaemonProcess& daemon, int samples) {
   return id;
 }
 
-std::vector<std::string> failing_checks(const json& acceptance) {
-  std::vector<std::string> names;
-  for (const json& c : acceptance["checks"])
-    if (!c["pass"].get<bool>()) names.push_back(c["name"]);
-  return names;
-}
-
 bool names(const std::vector<std::string>& list, const std::string& name) {
   return std::find(list.begin(), list.end(), name) != list.end();
 }
 
 class Rig : public ::testing::Test {
  protected:
-  void SetUp() override { write_file(config(), kRigLimits); }
+  void SetUp() override { write_text(config(), kRigLimits); }
   fs::path config() const { return dir_.path() / "magcald.conf"; }
   TempDir dir_{"magcal-rig"};
 };
@@ -201,7 +125,7 @@ TEST_F(Rig, VerifyPassesWithTheUnitsOwnCalibrationAndFailsWithAnotherUnits) {
                   .json()["calibration_source"]["session_id"],
               calibrated);
     // Stored with the session.
-    const json file = json::parse(slurp(state / "sessions" / verified / "verification.json"));
+    const json file = json::parse(read_text(state / "sessions" / verified / "verification.json"));
     EXPECT_EQ(file["verification"]["session_id"], verified);
     // Bad requests.
     EXPECT_EQ(daemon->post("/verify").status, 400);
@@ -212,7 +136,7 @@ TEST_F(Rig, VerifyPassesWithTheUnitsOwnCalibrationAndFailsWithAnotherUnits) {
   // Another unit: its hard iron is 12.3 uT (a quarter of the field) away on x, the simulator's
   // default otherwise.
   const fs::path truth = dir_.path() / "other-unit.json";
-  write_file(truth, R"({"hard_iron_ut": [-0.7, -43.1, -7.9]})");
+  write_text(truth, R"({"hard_iron_ut": [-0.7, -43.1, -7.9]})");
   auto daemon = rig_daemon("sim:rate=500,seed=7,truth=" + truth.string(), config(), state);
   collect(*daemon, 2000);
   const auto v = daemon->post("/verify", R"({"calibration": ")" + calibrated + R"("})");
@@ -245,7 +169,7 @@ TEST_F(Rig, MagcalVerifyAppliesAStoredCalibrationToASecondRotation) {
   // Two rotations of one simulated unit, and a third of another (hard iron 12.3 uT off on x).
   const fs::path first = dir_.path() / "first.txt", second = dir_.path() / "second.txt",
                  other = dir_.path() / "other.txt", truth = dir_.path() / "other.json";
-  write_file(truth, R"({"hard_iron_ut": [-0.7, -43.1, -7.9]})");
+  write_text(truth, R"({"hard_iron_ut": [-0.7, -43.1, -7.9]})");
   for (const auto& [path, extra] :
        {std::pair{first, std::string("--seed=11")}, std::pair{second, std::string("--seed=12")},
         std::pair{other, "--truth=" + truth.string()}}) {
@@ -258,7 +182,7 @@ TEST_F(Rig, MagcalVerifyAppliesAStoredCalibrationToASecondRotation) {
   const fs::path result = dir_.path() / "result.json";
   const auto fitted = run({MAGCAL_PATH, "fit", first.string()}, dir_.path());
   ASSERT_EQ(fitted.exit_code, 0) << fitted.err;
-  write_file(result, fitted.out);
+  write_text(result, fitted.out);
 
   const auto good = run({MAGCAL_PATH, "verify", "--calibration", result.string(), "--accept",
                          config().string(), second.string()},
@@ -275,7 +199,7 @@ TEST_F(Rig, MagcalVerifyAppliesAStoredCalibrationToASecondRotation) {
       run({MAGCAL_PATH, "verify", "--calibration", result.string(), other.string()}, dir_.path())
           .exit_code,
       0);
-  write_file(dir_.path() / "not-a-result.json", R"({"error": {"code": "TOO_FEW_SAMPLES"}})");
+  write_text(dir_.path() / "not-a-result.json", R"({"error": {"code": "TOO_FEW_SAMPLES"}})");
   const auto refused = run({MAGCAL_PATH, "verify", "--calibration",
                             (dir_.path() / "not-a-result.json").string(), second.string()},
                            dir_.path());
@@ -303,7 +227,7 @@ TEST_F(Rig, MagcalRunPassesAHealthyUnitVerifiedOnASecondRotationAndWritesTheExpo
   const json verification = json::parse(r.out);
   EXPECT_EQ(verification["kind"], "verification");
   EXPECT_TRUE(verification["acceptance"]["pass"]);
-  EXPECT_NE(slurp(exported).find("CAL_MAG0_XOFF"), std::string::npos);
+  EXPECT_NE(read_text(exported).find("CAL_MAG0_XOFF"), std::string::npos);
   // Not a terminal: plain progress lines.
   EXPECT_NE(r.err.find("coverage "), std::string::npos);
   EXPECT_EQ(r.err.find('\r'), std::string::npos);
@@ -361,7 +285,7 @@ std::uint64_t metric_value(const DaemonProcess& daemon, const std::string& name)
 
 TEST_F(Rig, TheHookRunsOncePerResultWithTheResultFile) {
   const fs::path hook = dir_.path() / "hook.sh", seen = dir_.path() / "seen.txt";
-  write_file(hook, "#!/bin/sh\necho \"$1 $2\" >> " + seen.string() + "\n");
+  write_text(hook, "#!/bin/sh\necho \"$1 $2\" >> " + seen.string() + "\n");
   fs::permissions(hook, fs::perms::owner_all);
   DaemonConfig c;
   c.args = {"--device",        "sim:rate=500,seed=31", "--config",
@@ -376,19 +300,19 @@ TEST_F(Rig, TheHookRunsOncePerResultWithTheResultFile) {
       wait_until([&] { return metric_value(daemon, "magcal_result_hook_runs_total") == 2; }, 30s));
   ASSERT_TRUE(wait_until(
       [&] {
-        const std::string text = slurp(seen);
+        const std::string text = read_text(seen);
         return std::count(text.begin(), text.end(), '\n') == 2;
       },
       30s));
   const fs::path result = daemon.state_dir() / "sessions" / id / "result.json";
-  EXPECT_EQ(slurp(seen),
+  EXPECT_EQ(read_text(seen),
             "--station=3 " + result.string() + "\n--station=3 " + result.string() + "\n");
   EXPECT_EQ(metric_value(daemon, "magcal_result_hook_failures_total"), 0u);
 }
 
 TEST_F(Rig, AHangingHookIsKilledAtItsTimeoutWithoutHoldingUpTheDaemon) {
   const fs::path hook = dir_.path() / "hang.sh";
-  write_file(hook, "#!/bin/sh\nexec sleep 600\n");
+  write_text(hook, "#!/bin/sh\nexec sleep 600\n");
   fs::permissions(hook, fs::perms::owner_all);
   DaemonConfig c;
   c.args = {"--device",    "sim:rate=500,seed=32", "--config", config().string(), "--on-result",

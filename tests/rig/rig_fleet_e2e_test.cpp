@@ -2,87 +2,30 @@
 // and the real `magcal`: a collector polling GET /results, verifying a named session (also one
 // only on disk, after a restart), the bridge, chip and session in the session object and in
 // every export, the prior of POST /fit, and `magcal run --until-pass`.
-#include <fcntl.h>
 #include <gtest/gtest.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 
 #include "daemon_harness.hpp"
+#include "process_run.hpp"
+#include "rig_limits.hpp"
+#include "text_files.hpp"
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
-using magcal::testing::DaemonConfig;
-using magcal::testing::DaemonProcess;
-using magcal::testing::PtyPair;
-using magcal::testing::TempDir;
-using magcal::testing::wait_until;
+using namespace magcal::testing;  // the harness of tests/support
 using nlohmann::json;
 
 namespace {
-
-// The limits of rig_e2e_test: wide for a healthy rotation of the simulator, far from a cap's.
-constexpr const char* kRigLimits =
-    "[acceptance]\n"
-    "radius_std_max = 0.04\n"
-    "center_max = 0.05\n"
-    "radius_min = 0.95\n"
-    "radius_max = 1.05\n"
-    "coverage_min = 0.6\n"
-    "verdicts = good|marginal\n";
 
 // Another unit for the simulator: its default soft iron with the hard iron 12.3 uT (a quarter of
 // the 48 uT field) off on x.
 constexpr const char* kOtherUnit = R"({"hard_iron_ut": [-0.7, -43.1, -7.9]})";
 
-std::string slurp(const fs::path& path) {
-  std::ifstream in(path);
-  std::ostringstream text;
-  text << in.rdbuf();
-  return text.str();
-}
-
-void write_file(const fs::path& path, const std::string& text) {
-  std::ofstream(path) << text;
-}
-
-struct RunResult {
-  int exit_code = -1;
-  std::string out;
-  std::string err;
-};
-
-// Runs a program (no shell) with stdout and stderr into files in `scratch`; kills it after 150 s.
-RunResult run(const std::vector<std::string>& args, const fs::path& scratch) {
-  const fs::path out = scratch / "stdout", err = scratch / "stderr";
-  const pid_t pid = fork();
-  if (pid == 0) {
-    const int o = open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
-    const int e = open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
-    dup2(o, 1);
-    dup2(e, 2);
-    std::vector<char*> argv;
-    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    execv(argv[0], argv.data());
-    _exit(127);
-  }
-  int status = 0;
-  const bool done = wait_until([&] { return waitpid(pid, &status, WNOHANG) == pid; }, 150s);
-  if (!done) {
-    kill(pid, SIGKILL);
-    waitpid(pid, &status, 0);
-  }
-  return {done && WIFEXITED(status) ? WEXITSTATUS(status) : -1, slurp(out), slurp(err)};
-}
-
 class Fleet : public ::testing::Test {
  protected:
-  void SetUp() override { write_file(config(), kRigLimits); }
+  void SetUp() override { write_text(config(), kRigLimits); }
   fs::path config() const { return dir_.path() / "magcald.conf"; }
   fs::path state() const { return dir_.path() / "state"; }
 
@@ -120,13 +63,6 @@ class Fleet : public ::testing::Test {
 
   TempDir dir_{"magcal-fleet"};
 };
-
-std::vector<std::string> failing_checks(const json& acceptance) {
-  std::vector<std::string> names;
-  for (const json& c : acceptance["checks"])
-    if (!c["pass"].get<bool>()) names.push_back(c["name"]);
-  return names;
-}
 
 bool has_issue(const json& result, const std::string& code) {
   for (const json& issue : result["quality"]["issues"])
@@ -221,7 +157,7 @@ TEST_F(Fleet, VerifyANamedSessionAppliesTheCalibrationToThatSessionsSamples) {
   // Restarted with another unit on the bridge: the old rotation is read back from its file and
   // still passes with the first unit's calibration; the new unit's rotation fails with it.
   const fs::path truth = dir_.path() / "other-unit.json";
-  write_file(truth, kOtherUnit);
+  write_text(truth, kOtherUnit);
   auto d = daemon("sim:rate=500,seed=44,truth=" + truth.string());
   const std::string other = collect(*d, 2000);
   const auto again =
@@ -295,7 +231,7 @@ TEST_F(Fleet, TheSessionAndEveryExportNameTheSessionTheLabelTheChipAndTheBridge)
   // The C export with that label is still one comment and two declarations: a C compiler
   // (something we did not write) says so.
   const fs::path c_file = dir_.path() / "calibration.c";
-  write_file(c_file, d->get("/result?format=c").body);
+  write_text(c_file, d->get("/result?format=c").body);
   const auto cc = run({"/usr/bin/cc", "-std=c99", "-Wall", "-Werror", "-c", c_file.string(), "-o",
                        (dir_.path() / "calibration.o").string()},
                       dir_.path());
@@ -362,7 +298,7 @@ TEST_F(Fleet, FitWithAPriorKeepsTheEarlierShapeAndReportsAPriorThatNoLongerFits)
   // The simulator's unit with 15 % more sensitivity along y and a 5 % shear (the change
   // fit_prior_test detects): a magnetised part moved next to the sensor.
   // (The default soft iron's inverse with row y times 1.15 and a shear of 0.05 x per y, inverted.)
-  write_file(truth, R"({"soft_iron": [[1.05, -0.0514, -0.1181], [0, 0.9221, 0.0251],)"
+  write_text(truth, R"({"soft_iron": [[1.05, -0.0514, -0.1181], [0, 0.9221, 0.0251],)"
                     R"( [0, 0, 0.8981]]})");
   {
     auto d = daemon("sim:rate=500,seed=48,cap=60,truth=" + truth.string());
@@ -374,9 +310,9 @@ TEST_F(Fleet, FitWithAPriorKeepsTheEarlierShapeAndReportsAPriorThatNoLongerFits)
   }
   // A damaged result in the state dir is refused as a prior, with the reason.
   const fs::path file = state() / "sessions" / full / "result.json";
-  json stored = json::parse(slurp(file));
+  json stored = json::parse(read_text(file));
   stored["result"]["calibration"]["K"] = "three rows";
-  write_file(file, stored.dump());
+  write_text(file, stored.dump());
   auto d = daemon("sim:rate=500,seed=49");
   collect(*d, 500);
   const auto bad = d->post("/fit", json{{"prior", full}}.dump());

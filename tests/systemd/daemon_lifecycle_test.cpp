@@ -16,16 +16,12 @@
 #include <fstream>
 
 #include "daemon_harness.hpp"
-#include "magcal/sim/simulator.hpp"
+#include "process_run.hpp"
+#include "sim_bridge.hpp"
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
-using magcal::testing::DaemonConfig;
-using magcal::testing::DaemonProcess;
-using magcal::testing::http_get;
-using magcal::testing::PtyPair;
-using magcal::testing::TempDir;
-using magcal::testing::wait_until;
+using namespace magcal::testing;  // the harness of tests/support
 using nlohmann::json;
 
 namespace {
@@ -34,27 +30,10 @@ constexpr uid_t kNobody = 65534;
 const std::vector<std::string> kAsNobody = {"/usr/bin/setpriv", "--reuid=65534", "--regid=65534",
                                             "--clear-groups"};
 
-bool connected(const DaemonProcess& daemon) {
-  const json status = daemon.status();
-  return status.is_object() && status["device"]["connected"] == true;
-}
-
 std::string device_error(const DaemonProcess& daemon) {
   const json status = daemon.status();
   if (!status.is_object() || !status["device"]["error"].is_string()) return {};
   return status["device"]["error"].get<std::string>();
-}
-
-void send_frames(PtyPair& pty, magcal::sim::BridgeSimulator& simulator, int frames) {
-  std::vector<std::uint8_t> bytes;
-  for (int i = 0; i < frames; ++i) simulator.next_frame(bytes);
-  pty.write(bytes);
-}
-
-std::uint64_t session_samples(const DaemonProcess& daemon) {
-  const json status = daemon.status();
-  if (!status.is_object() || !status["session"].is_object()) return 0;
-  return status["session"]["samples"].get<std::uint64_t>();
 }
 
 // Exit status of opening `path` read-write as uid/gid 65534 (setpriv, no groups): 0 = opened.
@@ -70,10 +49,6 @@ int open_as_nobody(const std::string& path) {
   int status = 0;
   waitpid(child, &status, 0);
   return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-}
-
-int exit_code(int wait_status) {
-  return WIFEXITED(wait_status) ? WEXITSTATUS(wait_status) : 128 + WTERMSIG(wait_status);
 }
 
 std::size_t occurrences(const std::string& text, const std::string& what) {
@@ -130,8 +105,8 @@ TEST(Lifecycle, APortHeldByAnotherProcessIsWaitedForAndOpenedWhenFree) {
   ASSERT_TRUE(first_exit);
   EXPECT_EQ(exit_code(*first_exit), 0);
   EXPECT_TRUE(wait_until([&] { return connected(second); }, 10s)) << second.log_text();
-  magcal::sim::BridgeSimulator simulator({});
-  send_frames(pty, simulator, 50);
+  Bridge bridge;
+  bridge.send(pty, 50);
   EXPECT_TRUE(wait_until([&] { return second.status()["counters"]["frames_ok"] == 50; }, 10s))
       << second.status().dump();
 }
@@ -195,17 +170,17 @@ TEST(Lifecycle, SignalsAUserMaySendLeaveTheDaemonServingAndTheSessionIntact) {
   const auto started = daemon.post("/start", R"({"label":"signals"})");
   ASSERT_EQ(started.status, 201) << started.body;
   const std::string id = started.json()["id"];
-  magcal::sim::BridgeSimulator simulator({});
+  Bridge bridge;
   std::uint64_t sent = 0;
   for (const int signal_number : {SIGHUP, SIGUSR1, SIGUSR2, SIGALRM, SIGPIPE}) {
-    send_frames(pty, simulator, 20);
+    bridge.send(pty, 20);
     sent += 20;
     ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == sent; }, 10s))
         << sigabbrev_np(signal_number) << ": " << daemon.status().dump();
     daemon.send_signal(signal_number);
     // The daemon handles the signal on its event loop; it is still the same process, serving,
     // with the same session collecting, and it still takes samples after it.
-    send_frames(pty, simulator, 20);
+    bridge.send(pty, 20);
     sent += 20;
     ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == sent; }, 10s))
         << "after SIG" << sigabbrev_np(signal_number) << ": " << daemon.log_text();
