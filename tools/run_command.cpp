@@ -23,6 +23,7 @@
 
 #include "commands.hpp"
 #include "daemon_client.hpp"
+#include "magcal/cli/daemon_rows.hpp"
 #include "magcal/cli/option_table.hpp"
 
 namespace magcal::tools {
@@ -86,13 +87,8 @@ const std::vector<cli::Option<RunOptions>>& run_options() {
   using O = RunOptions;
   using V = const std::string&;
   static const std::vector<cli::Option<O>> table = {
-      {{"daemon", "URL", "", "magcald's address, e.g. http://127.0.0.1:8750 (required)"},
-       [](O& o, V v) {
-         if (v.empty()) throw std::invalid_argument("is not a URL");
-         o.daemon = v;
-       }},
-      {{"token-file", "F", "", "bearer token, first line of F"},
-       [](O& o, V v) { o.token = token_argument(v); }},
+      cli::daemon_url_row<O>(),
+      cli::token_file_row<O, token_argument>(),
       {{"label", "L", "", "session label (e.g. the unit's serial number)"},
        [](O& o, V v) { o.label = v; }},
       {{"until-coverage", "F", "0.95", "stop when coverage reaches F in (0, 1]"},

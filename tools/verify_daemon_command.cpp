@@ -11,6 +11,7 @@
 #include "accept_option.hpp"
 #include "commands.hpp"
 #include "daemon_client.hpp"
+#include "magcal/cli/daemon_rows.hpp"
 #include "magcal/cli/option_table.hpp"
 #include "magcal/report/acceptance.hpp"
 
@@ -38,11 +39,7 @@ const std::vector<cli::Option<DaemonVerifyOptions>>& daemon_verify_options() {
   using O = DaemonVerifyOptions;
   using V = const std::string&;
   static const std::vector<cli::Option<O>> table = {
-      {{"daemon", "URL", "", "magcald's address, e.g. http://127.0.0.1:8750 (required)"},
-       [](O& o, V v) {
-         if (v.empty()) throw std::invalid_argument("is not a URL");
-         o.daemon = v;
-       }},
+      cli::daemon_url_row<O>(),
       {{"calibration", "ID|latest", "",
         "the session whose fit is applied, or latest for the newest fit (required)"},
        [](O& o, V v) {
@@ -51,8 +48,7 @@ const std::vector<cli::Option<DaemonVerifyOptions>>& daemon_verify_options() {
        }},
       {{"session", "ID", "the current session", "the session whose samples are verified"},
        [](O& o, V v) { o.session = v; }},
-      {{"token-file", "F", "", "bearer token, first line of F"},
-       [](O& o, V v) { o.token = token_argument(v); }},
+      cli::token_file_row<O, token_argument>(),
       {{"accept", "FILE|k=v,...", "magcald's configured limits",
         "acceptance limits overriding magcald's, as `magcal fit --accept`"},
        [](O& o, V v) { o.accept = accept_argument(v); }},
