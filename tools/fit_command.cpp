@@ -69,15 +69,6 @@ double parse_positive_number(const std::string& text) {
   return value;
 }
 
-std::uint64_t parse_seed(const std::string& text) {
-  std::uint64_t value = 0;
-  const char* last = text.data() + text.size();
-  const auto [ptr, ec] = std::from_chars(text.data(), last, value);
-  if (text.empty() || ec != std::errc() || ptr != last)
-    throw std::invalid_argument("is not a non-negative integer");
-  return value;
-}
-
 void set_units(FitCommandOptions& options, const std::string& text) {
   const auto units = report::parse_units(text);
   if (!units) throw std::invalid_argument("is not one of counts, ut, gauss, mg");
@@ -163,8 +154,6 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
          if (v.empty()) throw std::invalid_argument("is not a file name");
          o.prior = v;
        }},
-      {{"seed", "N", "1", "seed for the fit's random parts (same seed, same result)"},
-       [](O& o, V v) { o.fit.seed = parse_seed(v); }},
       {{"no-outlier-rejection", "", "",
         "use every sample (default: samples far off the ellipsoid are excluded and counted in "
         "samples.outliers)"},

@@ -229,8 +229,8 @@ std::size_t count_true(const std::vector<bool>& mask) {
 }
 
 // The scaled coordinates and the per-group moment sums of all samples: where every model's
-// robust fit starts, so the automatic walk over three models makes them once. FitOptions::seed
-// is not used: nothing here is random (the groups are stretches of time).
+// robust fit starts, so the automatic walk over three models makes them once. Nothing here is
+// random (the groups are stretches of time): the same samples give the same fit.
 struct StartingMoments {
   Scaling scaling;
   std::vector<MomentSums> groups;

@@ -163,7 +163,6 @@ void check_honesty(const char* name, Form form, std::size_t count, double sigma,
     FitOptions options;
     options.model = Model::full;
     options.form = form;
-    options.seed = static_cast<std::uint64_t>(seed) + 1;
     const auto outcome = fit_calibration(samples, options);
     ASSERT_TRUE(outcome.ok());
     const FitResult& r = *outcome.result;

@@ -150,12 +150,11 @@ TEST(FieldOption, ScalesTheCalibratedRadius) {
   EXPECT_EQ(scaled.result->b, unit.result->b);
 }
 
-TEST(Determinism, SameInputAndSeedGiveIdenticalResults) {
+TEST(Determinism, SameInputGivesIdenticalResults) {
   const Truth truth;
   auto samples = generate_samples(truth, 5000, 3.0, 13);
   testing::add_outliers(samples, 0.02, 240, 13);
   FitOptions options;
-  options.seed = 42;
   const auto first = fit_calibration(samples, options);
   const auto second = fit_calibration(samples, options);
   ASSERT_TRUE(first.ok());

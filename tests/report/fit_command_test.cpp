@@ -224,9 +224,9 @@ TEST_F(FitCommand, StdinGivesTheSameResultAsTheFile) {
   EXPECT_EQ(from_stdin.out, from_file.out);
 }
 
-TEST_F(FitCommand, SameSeedSameOutput) {
-  const RunResult first = run({"--seed", "7", kBazhin});
-  const RunResult second = run({"--seed", "7", kBazhin});
+TEST_F(FitCommand, SameInputSameOutput) {
+  const RunResult first = run({kBazhin});
+  const RunResult second = run({kBazhin});
   ASSERT_EQ(first.exit_status, 0) << first.err;
   EXPECT_EQ(first.out, second.out);
 }
@@ -393,7 +393,6 @@ TEST_F(FitCommand, UsageErrorsNameTheProblem) {
       {{"--field", "abc", kBazhin}, "--field 'abc' is not a positive number"},
       {{"--field", "-3", kBazhin}, "--field '-3' is not a positive number"},
       {{"--field", "nan", kBazhin}, "is not a positive number"},
-      {{"--seed", "1.5", kBazhin}, "--seed '1.5'"},
       {{"--format", "xml", kBazhin}, "--format 'xml'"},
       {{"--units", "tesla", kBazhin}, "--units 'tesla'"},
       {{"--columns", "1,2", kBazhin}, "needs exactly three columns"},
@@ -416,7 +415,7 @@ TEST_F(FitCommand, HelpDescribesEveryOption) {
   EXPECT_EQ(r.exit_status, 0);
   for (const char* option :
        {"--model", "--form", "--field", "--columns", "--skip-bad", "--format", "--units",
-        "--driver", "--external", "--orient", "--seed", "--no-outlier-rejection", "FILE|-"}) {
+        "--driver", "--external", "--orient", "--no-outlier-rejection", "FILE|-"}) {
     EXPECT_NE(r.out.find(option), std::string::npos) << option;
   }
 }

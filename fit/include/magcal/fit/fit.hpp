@@ -38,8 +38,6 @@ struct FitOptions {
   std::optional<double> field;
   // Robust outlier rejection (samples far off the ellipsoid are excluded and counted).
   bool reject_outliers = true;
-  // Seed for anything random inside the fit (bootstrap, if used). Same seed -> same result.
-  std::uint64_t seed = 1;
   // Units of the input, when known, so the field magnitude can be sanity-checked.
   using Units = magcal::Unit;
   Units units = Units::unknown;
