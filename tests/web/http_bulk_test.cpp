@@ -1,6 +1,7 @@
 // Bulk replies (/samples, exports) against everything else: clients that ask for a large session
 // and never read must neither keep /status, /health and /metrics waiting nor hold stop(). Times
 // are printed as "[ measured ]" lines, never asserted.
+#include <sched.h>
 #include <sys/ioctl.h>
 
 #include <algorithm>
@@ -109,6 +110,36 @@ TEST_F(HttpBulkTest, DownloadsNobodyReadsLeaveStatusHealthAndMetricsAnswering) {
   const auto again = http(server.port(), "GET", "/samples");
   EXPECT_EQ(again.status, 200);
   EXPECT_EQ(again.body, "x,y,z\n1,2,3\n");
+}
+
+// A client that has read one download whole may ask for the next at once: its slot is free by
+// then, not only when the server thread gets round to dropping the finished reply.
+TEST_F(HttpBulkTest, ADownloadReadWholeHasGivenItsSlotBackBeforeTheNextOneAsks) {
+  // The client and every server thread on one core, as on a loaded machine: the server thread is
+  // then often preempted between writing a reply's last byte and dropping the reply, the window
+  // this is about (before the fix: 9-28 of 2000 downloads refused on one core, 1 of 2000 on
+  // two). Threads inherit the affinity of the one that starts them.
+  cpu_set_t before;
+  ASSERT_EQ(sched_getaffinity(0, sizeof before, &before), 0);
+  cpu_set_t one;
+  CPU_ZERO(&one);
+  for (std::size_t cpu = 0; cpu < static_cast<std::size_t>(CPU_SETSIZE); ++cpu) {
+    if (CPU_ISSET(cpu, &before)) {
+      CPU_SET(cpu, &one);
+      break;
+    }
+  }
+  ASSERT_EQ(sched_setaffinity(0, sizeof one, &one), 0);
+  ServerOptions options;
+  options.max_bulk_replies = 1;
+  RunningServer server(service, options);
+  int refused = 0;
+  for (int i = 0; i < 2000; ++i) {
+    const auto reply = http(server.port(), "GET", i % 2 == 0 ? "/samples" : "/result?format=c");
+    if (reply.status != 200) ++refused;
+  }
+  EXPECT_EQ(refused, 0) << "of 2000 downloads asked one after another";
+  sched_setaffinity(0, sizeof before, &before);
 }
 
 TEST_F(HttpBulkTest, ExportsShareTheDownloadLimitAndAreWrittenWhole) {

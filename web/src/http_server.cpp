@@ -743,6 +743,26 @@ Reply HttpServer::Impl::bulk_reply(RouteId id, const Route& route, const Request
                              req.get_param_value("format"), export_params);
 }
 
+namespace {
+
+// One download slot of HttpServer's bounded count, given back exactly once.
+class BulkSlot {
+ public:
+  explicit BulkSlot(std::atomic<std::size_t>& active) : active_(active) {}
+  ~BulkSlot() { release(); }
+  BulkSlot(const BulkSlot&) = delete;
+  BulkSlot& operator=(const BulkSlot&) = delete;
+  void release() {
+    if (!released_.exchange(true)) --active_;
+  }
+
+ private:
+  std::atomic<std::size_t>& active_;
+  std::atomic<bool> released_{false};
+};
+
+}  // namespace
+
 void HttpServer::Impl::serve_bulk(RouteId id, const Route& route, const Request& req,
                                   Response& res) {
   // Taken before the service makes anything, so a refused download costs nothing either.
@@ -755,9 +775,11 @@ void HttpServer::Impl::serve_bulk(RouteId id, const Route& route, const Request&
       return;
     }
   } while (!active_bulk.compare_exchange_weak(bulk, bulk + 1));
-  // Given back when the last holder lets go: here for a reply with no body to write, else when
-  // httplib destroys the reply's content provider (written, failed or reset).
-  const std::shared_ptr<void> slot(nullptr, [this](void*) { --active_bulk; });
+  // Given back once: when the body's last piece is made, before httplib writes the final chunk
+  // (waiting for httplib to destroy the content provider let a client that had the whole reply
+  // find its own slot still taken, and its next download refused); else when the last holder
+  // lets go: here for a reply with no body to write, or with the provider of one cut short.
+  const auto slot = std::make_shared<BulkSlot>(active_bulk);
   Reply reply = bulk_reply(id, route, req);
   if (reply.status == 200 && !reply.stream && reply.text) {
     // Written piece-wise too, so the slot is held until the client has it.
@@ -770,7 +792,9 @@ void HttpServer::Impl::serve_bulk(RouteId id, const Route& route, const Request&
   }
   if (reply.stream) {
     reply.stream = [slot, stream = std::move(reply.stream)](std::string& piece) {
-      return stream(piece);
+      const bool more = stream(piece);
+      if (!more || piece.empty()) slot->release();
+      return more;
     };
   }
   apply(reply, res);
