@@ -35,6 +35,8 @@ if(MAGCAL_FUZZ)
 endif()
 
 if(MAGCAL_BUILD_TESTS)
+  # The replays also run under qemu-user in CI's arm64 stage: the decoders on every corpus file.
+  set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
   foreach(name IN LISTS MAGCAL_FUZZ_NAMES)
     add_executable(fuzz_${name}_replay fuzz_decoder.cpp replay_main.cpp)
     target_compile_definitions(fuzz_${name}_replay PRIVATE MAGCAL_FUZZ_FORMAT=${name})

@@ -12,12 +12,12 @@ dir=$(realpath -m "${1:?usage: arm64-sysroot.sh DIR}")
 
 # The :arm64 twins of scripts/install-deps.sh's libraries, plus the C/C++ runtime the tests load
 # under qemu. Eigen, nlohmann-json and Boost's headers are the same on every architecture, but
-# come from here too, so the sysroot alone is what the build sees. simavr (and its libelf) because
-# tests/hil is configured in every build.
+# come from here too, so the sysroot alone is what the build sees. No simavr: tests/hil is not
+# built for arm64 (tests/hil/CMakeLists.txt says why).
 packages=(
   libc6 libstdc++6 libc6-dev libstdc++-12-dev
   libboost-dev libboost-system-dev libeigen3-dev nlohmann-json3-dev libcpp-httplib-dev
-  libgtest-dev libgmock-dev libsimavr-dev libelf-dev
+  libgtest-dev libgmock-dev
   zlib1g-dev
 )
 stamp="$dir/root/.packages"

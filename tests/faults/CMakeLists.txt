@@ -4,7 +4,10 @@
 set_property(DIRECTORY PROPERTY LABELS faults)  # every test of this directory
 # Not in the arm64 subset: these bound the daemon's RSS (under qemu-user that is the emulator's,
 # translation cache included) and race device events against the daemon's housekeeping ticks,
-# windows that emulation stretches by an unknown factor.
+# windows that emulation stretches by an unknown factor. So not built there either.
+if(CMAKE_CROSSCOMPILING)
+  return()
+endif()
 
 function(magcal_fault_test target)
   add_executable(${target} ${ARGN})

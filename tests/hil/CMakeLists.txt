@@ -4,7 +4,10 @@
 set_property(DIRECTORY PROPERTY LABELS hil)
 # Not in the arm64 subset: what these check (the AVR firmware, the chip models) is the same on
 # every host, and an AVR simulated by simavr under qemu-user, two emulators deep, is the
-# slowest way to run it.
+# slowest way to run it. So not built there either.
+if(CMAKE_CROSSCOMPILING)
+  return()
+endif()
 
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SIMAVR REQUIRED IMPORTED_TARGET simavr)
