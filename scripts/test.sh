@@ -10,7 +10,7 @@
 #   fuzz    - each libFuzzer target for MAGCAL_FUZZ_SECONDS (30) on top of its replayed corpus
 #   arm64   - cross-build for arm64, the `arm64`-labelled tests under qemu-user (scripts/arm64-stage.sh)
 #   tsan    - the web and daemon tests (the threaded parts) under ThreadSanitizer
-# MAGCAL_STAGES="release asan" picks stages (default: all but arm64 and tsan); they run in the
+# MAGCAL_STAGES="release asan" picks stages (default: all but tsan); they run in the
 # order above whatever the order named. Cheap before dear, so that a failure shows early: the
 # package and the container cost little once the release build has filled ccache; arm64, the
 # dearest uncached (a second whole build, then emulation), comes last, so that its failure hides
@@ -20,10 +20,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
-# tsan and arm64 only when named: neither whole run has been seen green yet (the arm64
-# cross-build's one whole attempt stopped at a -Wnull-dereference false positive of aarch64's
-# g++ 12, since avoided, with about 48 of its 115 files still to compile).
-stages=${MAGCAL_STAGES:-"format release systemd asan fuzz"}
+# tsan only when named: its whole run has not been seen green yet.
+stages=${MAGCAL_STAGES:-"format release systemd asan fuzz arm64"}
 jobs=${MAGCAL_JOBS:-$(nproc)}
 export MAGCAL_WITH_BROWSER=1
 
