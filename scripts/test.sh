@@ -34,8 +34,10 @@ scripts/install-deps.sh
 
 mkdir -p build/logs
 bg_pids=()
-# A failed stage ends the run: the downloads still going are stopped with it.
-trap '((${#bg_pids[@]})) && kill "${bg_pids[@]}" 2>/dev/null; true' EXIT
+# A failed stage ends the run: the downloads still going are stopped with it. Each kill may find
+# its job long finished: `|| true`, since under set -e a failed command in the trap would make
+# the exit status of a run whose stages all passed 1.
+trap 'for pid in "${bg_pids[@]}"; do kill "$pid" 2>/dev/null || true; done' EXIT
 background() {  # background NAME COMMAND...: runs it now, output in build/logs/NAME.log
   local name=$1; shift
   "$@" >"build/logs/$name.log" 2>&1 &
