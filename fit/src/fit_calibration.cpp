@@ -139,10 +139,6 @@ std::optional<Eigen::Matrix3d> k_from_a(const Eigen::Matrix3d& A, Form form, dou
   return K;
 }
 
-// Approximate geometric distance (input units) of each sample from the ellipsoid, as its
-// magnitude: |g - 1| / |grad g| with g(m) = |L (m - b)|, L^T L = A. Isotropic sensor noise of
-// sigma gives distances of standard deviation sigma in every direction, however strong the soft
-// iron.
 // The residuals' histogram for kth_smallest: counts of the bit patterns' top 16 bits
 // (exponent and 4 mantissa bits: 1/16 of an octave per bucket), filled in the same pass.
 struct ResidualHistogram {
@@ -162,6 +158,10 @@ struct ResidualHistogram {
   }
 };
 
+// Approximate geometric distance (input units) of each sample from the ellipsoid, as its
+// magnitude: |g - 1| / |grad g| with g(m) = |L (m - b)|, L^T L = A. Isotropic sensor noise of
+// sigma gives distances of standard deviation sigma in every direction, however strong the soft
+// iron.
 void absolute_residuals(const std::vector<Eigen::Vector3d>& samples, const InputEllipsoid& e,
                         std::span<double> magnitudes, ResidualHistogram& histogram) {
   const Eigen::Matrix3d L =
