@@ -101,11 +101,11 @@ done
 # namespace that forks the container's init and exits; taking whichever child pgrep saw first
 # raced with that exit. The init is the child in another PID namespace.
 container_init() {
-  local host_ns p
+  local host_ns p ns
   host_ns=$(readlink /proc/self/ns/pid)
   for p in $(pgrep -P "$nspawn_pid" || true); do
-    [[ $(readlink "/proc/$p/ns/pid" 2>/dev/null) == pid:* && $(readlink "/proc/$p/ns/pid") != "$host_ns" ]] &&
-      { echo "$p"; return 0; }
+    ns=$(readlink "/proc/$p/ns/pid" 2>/dev/null) || continue  # gone since pgrep saw it
+    [[ $ns != "$host_ns" ]] && { echo "$p"; return 0; }
   done
   return 0
 }
