@@ -28,9 +28,11 @@ export function onStatus(status) {
   const due = status.state === 'collecting' && Date.now() - lastFetch >= SAMPLES_REFRESH_MS;
   if (session && session.id !== sessionId) reset(session.id);  // never ask a new session from an old index
   const behind = session && session.id === sessionId && session.samples > count;
-  // Fewer than held (a restarted daemon kept less of its last session on disk): start over.
-  if (session && session.id === sessionId && session.samples < count) reset(sessionId, true);
-  if (session && (changed || due || (behind && status.state !== 'collecting'))) loadSamples();
+  // Fewer than held: a status older than the last fetch (the stream lags it), or a restarted
+  // daemon that kept less of its last session on disk. Only the daemon can tell them apart: a
+  // fetch from `count` lines up in the first case and makes loadSamples start over in the second.
+  const fewer = session && session.id === sessionId && session.samples < count;
+  if (session && (changed || due || fewer || (behind && status.state !== 'collecting'))) loadSamples();
 }
 
 export async function loadSamples() {
