@@ -18,6 +18,7 @@
 
 #include "accept_option.hpp"
 #include "commands.hpp"
+#include "input_error.hpp"
 #include "magcal/cli/option_table.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/input/sample_file.hpp"
@@ -42,12 +43,6 @@ constexpr const char* kFitAbout =
     "mag_x, magX, ...) selects them. Also read: Arduino serial-monitor timestamps\n"
     "('12:01:02.345 -> '), MotionCal 'Raw:' lines, JSON lines ({\"mx\": ..} or {\"mag\": [..]}),\n"
     "and gzip files (FILE ending in .gz).\n";
-
-// A usage or input problem: printed on stderr, exit status 2.
-struct UsageError {
-  std::string message;
-  bool about_arguments = false;  // the command line itself is wrong: point at --help
-};
 
 struct FitCommandOptions {
   fit::FitOptions fit;
@@ -172,10 +167,11 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
   FitCommandOptions options;
   const std::vector<std::string> operands = cli::parse(fit_options(), argc, argv, options);
   if (operands.size() > 1)
-    throw UsageError{"more than one input file ('" + operands[0] + "', '" + operands[1] + "')"};
+    throw cli::UsageError("more than one input file ('" + operands[0] + "', '" + operands[1] +
+                          "')");
   if (!operands.empty()) options.input = operands[0];
   if (!options.help && operands.empty())
-    throw UsageError{"no input file (give a FILE, or - for stdin)"};
+    throw cli::UsageError("no input file (give a FILE, or - for stdin)");
   return options;
 }
 
@@ -183,7 +179,7 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
 report::StoredPrior read_prior(const std::string& path) {
   std::FILE* file = std::fopen(path.c_str(), "rb");
   if (file == nullptr)
-    throw UsageError{"--prior: cannot open '" + path + "': " + std::strerror(errno)};
+    throw InputError("--prior: cannot open '" + path + "': " + std::strerror(errno));
   std::string text;
   char chunk[1 << 14];
   std::size_t got = 0;
@@ -193,7 +189,7 @@ report::StoredPrior read_prior(const std::string& path) {
   try {
     return report::prior_from_json(j);
   } catch (const std::invalid_argument& error) {
-    throw UsageError{"--prior " + path + ": " + error.what()};
+    throw InputError("--prior " + path + ": " + error.what());
   }
 }
 
@@ -203,15 +199,7 @@ input::SampleFile read_input(const FitCommandOptions& options) {
 }
 
 int run(int argc, char** argv) {
-  FitCommandOptions options;
-  try {
-    options = parse_arguments(argc, argv);
-  } catch (UsageError& error) {
-    error.about_arguments = true;
-    throw;
-  } catch (const cli::UsageError& error) {
-    throw UsageError{error.what(), true};
-  }
+  const FitCommandOptions options = parse_arguments(argc, argv);
   if (options.help) {
     std::fputs((std::string(kFitUsageLine) + "\n\n" + kFitAbout + "\noptions:\n" +
                 cli::options_help(fit_options()))
@@ -224,13 +212,13 @@ int run(int argc, char** argv) {
   try {
     file = read_input(options);
   } catch (const input::SampleFileError& error) {
-    throw UsageError{name + ": " + error.what()};
+    throw InputError(name + ": " + error.what());
   }
   if (file.samples.empty()) {
-    throw UsageError{name + ": no samples" +
+    throw InputError(name + ": no samples" +
                      (file.skipped_lines > 0
                           ? " (all " + std::to_string(file.skipped_lines) + " data lines were bad)"
-                          : std::string(" (the file is empty or holds only comments)"))};
+                          : std::string(" (the file is empty or holds only comments)")));
   }
 
   for (const std::string& warning : file.warnings) {
@@ -242,8 +230,8 @@ int run(int argc, char** argv) {
     // The prior's K maps its own unit: samples in another unit would fit a scaled field.
     if (prior->units != report::Units::unknown && options.fit.units != report::Units::unknown &&
         prior->units != options.fit.units)
-      throw UsageError{"--prior " + options.prior + " is in " + report::to_string(prior->units) +
-                       ", the samples in " + report::to_string(options.fit.units)};
+      throw InputError("--prior " + options.prior + " is in " + report::to_string(prior->units) +
+                       ", the samples in " + report::to_string(options.fit.units));
   }
   const fit::FitOutcome outcome = prior
                                       ? fit::fit_with_prior(file.samples, prior->prior, options.fit)
@@ -278,11 +266,11 @@ int run_fit_command(int argc, char** argv) {
   std::ios::sync_with_stdio(false);  // stdin input: iostream need not share C stdio's buffer
   try {
     return run(argc, argv);
-  } catch (const UsageError& error) {
-    if (error.about_arguments)
-      cli::print_usage_error(stderr, "magcal fit", kFitUsageLine, error.message);
-    else
-      std::fprintf(stderr, "magcal fit: %s\n", error.message.c_str());
+  } catch (const cli::UsageError& error) {
+    cli::print_usage_error(stderr, "magcal fit", kFitUsageLine, error.what());
+    return 2;
+  } catch (const InputError& error) {
+    std::fprintf(stderr, "magcal fit: %s\n", error.what());
     return 2;
   } catch (const std::exception& error) {
     // A bug (e.g. report::NonFiniteValueError): say so rather than print a doubtful result.

@@ -17,6 +17,7 @@
 
 #include "accept_option.hpp"
 #include "commands.hpp"
+#include "input_error.hpp"
 #include "magcal/cli/option_table.hpp"
 #include "magcal/fit/verify.hpp"
 #include "magcal/input/sample_file.hpp"
@@ -40,10 +41,6 @@ constexpr const char* kVerifyAbout =
     "With --daemon, magcald applies the calibration of session ID (or its newest fit) to the\n"
     "samples of --session ID (default: its current session) and judges them by its configured\n"
     "limits, overridden by --accept; the same exit statuses (3 also for its own limits).\n";
-
-struct UsageError {
-  std::string message;
-};
 
 struct VerifyOptions {
   std::string calibration;
@@ -105,11 +102,11 @@ VerifyOptions parse_arguments(int argc, char** argv) {
 
 nlohmann::json read_result(const std::string& path) {
   std::ifstream in(path);
-  if (!in) throw UsageError{"cannot open '" + path + "': " + std::strerror(errno)};
+  if (!in) throw InputError("cannot open '" + path + "': " + std::strerror(errno));
   std::ostringstream text;
   text << in.rdbuf();
   nlohmann::json result = nlohmann::json::parse(text.str(), nullptr, false);
-  if (result.is_discarded()) throw UsageError{path + ": not JSON"};
+  if (result.is_discarded()) throw InputError(path + ": not JSON");
   return result;
 }
 
@@ -127,7 +124,7 @@ int run(int argc, char** argv) {
   try {
     calibration = report::calibration_from_json(stored);
   } catch (const std::invalid_argument& error) {
-    throw UsageError{options.calibration + ": " + error.what()};
+    throw InputError(options.calibration + ": " + error.what());
   }
   const std::string name = options.input == "-" ? "stdin" : options.input;
   input::SampleFile file;
@@ -136,11 +133,11 @@ int run(int argc, char** argv) {
       file = input::read_sample_file(std::cin, options.file);
     } else {
       std::ifstream in(options.input);
-      if (!in) throw UsageError{"cannot open '" + options.input + "': " + std::strerror(errno)};
+      if (!in) throw InputError("cannot open '" + options.input + "': " + std::strerror(errno));
       file = input::read_sample_file(in, options.file);
     }
   } catch (const input::SampleFileError& error) {
-    throw UsageError{name + ": " + error.what()};
+    throw InputError(name + ": " + error.what());
   }
   const fit::VerificationOutcome outcome =
       fit::verify_calibration(file.samples, calibration.K, calibration.b, calibration.target_field);
@@ -164,11 +161,11 @@ int run(int argc, char** argv) {
 int run_verify_command(int argc, char** argv) {
   try {
     return run(argc, argv);
-  } catch (const UsageError& error) {
-    std::fprintf(stderr, "magcal verify: %s\n", error.message.c_str());
-    return 2;
   } catch (const cli::UsageError& error) {
     cli::print_usage_error(stderr, "magcal verify", kVerifyUsageLine, error.what());
+    return 2;
+  } catch (const InputError& error) {
+    std::fprintf(stderr, "magcal verify: %s\n", error.what());
     return 2;
   } catch (const std::exception& error) {
     std::fprintf(stderr, "magcal verify: internal error: %s\n", error.what());

@@ -11,16 +11,13 @@
 #include "accept_option.hpp"
 #include "commands.hpp"
 #include "daemon_client.hpp"
+#include "input_error.hpp"
 #include "magcal/cli/daemon_rows.hpp"
 #include "magcal/cli/option_table.hpp"
 #include "magcal/report/acceptance.hpp"
 
 namespace magcal::tools {
 namespace {
-
-struct UsageError {
-  std::string message;
-};
 
 struct DaemonVerifyOptions {
   std::string daemon;  // URL
@@ -96,7 +93,7 @@ int run(int argc, char** argv) {
     std::fprintf(stderr, "magcal verify: cannot verify: %s\n", error_text(reply).c_str());
     return 1;
   }
-  if (status != 200) throw UsageError{"POST /verify: " + error_text(reply)};
+  if (status != 200) throw InputError("POST /verify: " + error_text(reply));
   std::fputs((reply.dump(2) + "\n").c_str(), stdout);
   if (!reply.contains("acceptance") || reply["acceptance"].value("pass", false)) return 0;
   for (const nlohmann::json& check : reply["acceptance"]["checks"])
@@ -112,11 +109,11 @@ int run(int argc, char** argv) {
 int run_verify_daemon_command(int argc, char** argv) {
   try {
     return run(argc, argv);
-  } catch (const UsageError& error) {
-    std::fprintf(stderr, "magcal verify: %s\n", error.message.c_str());
-    return 2;
   } catch (const cli::UsageError& error) {
     cli::print_usage_error(stderr, "magcal verify", kUsageLine, error.what());
+    return 2;
+  } catch (const InputError& error) {
+    std::fprintf(stderr, "magcal verify: %s\n", error.what());
     return 2;
   } catch (const std::exception& error) {
     std::fprintf(stderr, "magcal verify: %s\n", error.what());

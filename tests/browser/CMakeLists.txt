@@ -10,3 +10,10 @@ add_test(NAME browser_page
 set_tests_properties(browser_page PROPERTIES LABELS "no_sanitizer;slow" TIMEOUT 480)
 # Not in the arm64 subset: the page's refresh timing against an emulated daemon says nothing about
 # arm64, and the page and Chromium are the same on every architecture.
+
+# Where Node or Chromium is missing the page test fails, naming them and what installs them.
+add_test(NAME browser_page_names_what_it_lacks
+         COMMAND env PATH=/nonexistent /bin/bash ${CMAKE_CURRENT_SOURCE_DIR}/run.sh
+                 $<TARGET_FILE:magcald> $<TARGET_FILE:magcal-sim> ${CMAKE_CURRENT_BINARY_DIR}/lacks)
+set_tests_properties(browser_page_names_what_it_lacks PROPERTIES
+  PASS_REGULAR_EXPRESSION "browser_page needs node: Debian's nodejs, npm and chromium, which scripts/install-deps.sh installs")

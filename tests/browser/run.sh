@@ -7,7 +7,16 @@ set -euo pipefail
 magcald=$1
 magcal_sim=$2
 build_dir=$3
-src=$(cd "$(dirname "$0")" && pwd)
+src=$(cd "${0%/*}" && pwd)
+# Not skipped when they are missing (the test command installs them, and a test that quietly does
+# not run proves nothing): said, with what installs them.
+for need in node npm /usr/bin/chromium; do
+  command -v "$need" >/dev/null || {
+    echo "browser_page needs $need: Debian's nodejs, npm and chromium, which" \
+      "scripts/install-deps.sh installs with MAGCAL_WITH_BROWSER=1 (scripts/test.sh sets it)" >&2
+    exit 1
+  }
+done
 work=$build_dir/npm
 mkdir -p "$work"
 cp "$src/package.json" "$src/package-lock.json" "$src/test.mjs" "$work/"
