@@ -67,7 +67,7 @@ add_subdirectory(input)
 add_subdirectory(sim)
 add_subdirectory(daemon)
 add_subdirectory(web)
-add_subdirectory(tools)
+add_subdirectory(programs)
 
 if(MAGCAL_BUILD_TESTS)
   enable_testing()

@@ -3,11 +3,11 @@
 re-checked with the full capture's fit as the prior, and its b compared with the full fit's in
 units of (a) the stddev magcal reports (a jackknife over hash-assigned groups), (b) a block
 jackknife over 10 contiguous stretches of time, and (c) the cap thinned to every 4th sample.
-Figures in fit/README.md, "Prior". usage: cap_jackknife.py [MAGCAL]  (default build/tools/magcal)
+Figures in fit/README.md, "Prior". usage: cap_jackknife.py [MAGCAL]  (default build/programs/magcal)
 """
 import json, os, subprocess, sys, tempfile
 import numpy as np
-M = os.path.abspath(sys.argv[1] if len(sys.argv) > 1 else "build/tools/magcal")
+M = os.path.abspath(sys.argv[1] if len(sys.argv) > 1 else "build/programs/magcal")
 CAP = os.path.join(os.path.dirname(os.path.abspath(__file__)), "../../testdata/ck-explorer-accmag/acc_mag_log.csv")
 def fit(path, prior=None):
     args = [M, "fit", "--units", "gauss"] + (["--prior", prior] if prior else []) + [path]

@@ -7,7 +7,7 @@
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 build=${1:-build}
-magcal=$build/tools/magcal
+magcal=$build/programs/magcal
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 for n in 100000 1000000; do

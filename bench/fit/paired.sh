@@ -13,7 +13,7 @@ here=$(cd "$(dirname "$0")" && pwd)
 build=${1:-build}
 rounds=${2:-11}
 old=${3:-}
-magcal=$build/tools/magcal
+magcal=$build/programs/magcal
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 py=/usr/bin/python3  # Debian's, which has python3-numpy

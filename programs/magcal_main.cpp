@@ -26,15 +26,16 @@ int main(int argc, char** argv) {
     return 2;
   }
   const char* command = argv[1];
-  if (std::strcmp(command, "fit") == 0) return magcal::tools::run_fit_command(argc - 1, argv + 1);
+  if (std::strcmp(command, "fit") == 0)
+    return magcal::programs::run_fit_command(argc - 1, argv + 1);
   if (std::strcmp(command, "decode") == 0)
-    return magcal::tools::run_decode_command(argc - 1, argv + 1);
-  if (std::strcmp(command, "run") == 0) return magcal::tools::exec_client(argc - 1, argv + 1);
+    return magcal::programs::run_decode_command(argc - 1, argv + 1);
+  if (std::strcmp(command, "run") == 0) return magcal::programs::exec_client(argc - 1, argv + 1);
   if (std::strcmp(command, "verify") == 0) {
     for (int i = 2; i < argc; ++i)
       if (std::strcmp(argv[i], "--daemon") == 0 || std::strncmp(argv[i], "--daemon=", 9) == 0)
-        return magcal::tools::exec_client(argc - 1, argv + 1);
-    return magcal::tools::run_verify_command(argc - 1, argv + 1);
+        return magcal::programs::exec_client(argc - 1, argv + 1);
+    return magcal::programs::run_verify_command(argc - 1, argv + 1);
   }
   if (std::strcmp(command, "--help") == 0 || std::strcmp(command, "-h") == 0) {
     print_usage(stdout);

@@ -7,9 +7,9 @@
 
 int main(int argc, char** argv) {
   if (argc >= 2 && std::strcmp(argv[1], "run") == 0)
-    return magcal::tools::run_run_command(argc - 1, argv + 1);
+    return magcal::programs::run_run_command(argc - 1, argv + 1);
   if (argc >= 2 && std::strcmp(argv[1], "verify") == 0)
-    return magcal::tools::run_verify_daemon_command(argc - 1, argv + 1);
+    return magcal::programs::run_verify_daemon_command(argc - 1, argv + 1);
   std::fputs("usage: magcal run ... | magcal verify --daemon URL ... (run through magcal)\n",
              stderr);
   return 2;

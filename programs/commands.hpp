@@ -3,7 +3,7 @@
 // that fails its acceptance limits (--accept).
 #pragma once
 
-namespace magcal::tools {
+namespace magcal::programs {
 int run_fit_command(int argc, char** argv);     // argv[0] == "fit"
 int run_decode_command(int argc, char** argv);  // argv[0] == "decode"
 int run_run_command(int argc, char** argv);     // argv[0] == "run"; the rig client
@@ -12,4 +12,4 @@ int run_verify_command(int argc, char** argv);  // argv[0] == "verify"; 3: fails
 int run_verify_daemon_command(int argc, char** argv);  // argv[0] == "verify", with --daemon
 // In magcal: runs magcal-client with these arguments (argv[0] the command); 2 if it cannot.
 int exec_client(int argc, char** argv);
-}  // namespace magcal::tools
+}  // namespace magcal::programs

@@ -5,11 +5,11 @@
 
 #include <stdexcept>
 
-namespace magcal::tools {
+namespace magcal::programs {
 
 class InputError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };
 
-}  // namespace magcal::tools
+}  // namespace magcal::programs

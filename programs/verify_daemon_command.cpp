@@ -16,7 +16,7 @@
 #include "magcal/cli/option_table.hpp"
 #include "magcal/report/acceptance.hpp"
 
-namespace magcal::tools {
+namespace magcal::programs {
 namespace {
 
 struct DaemonVerifyOptions {
@@ -121,4 +121,4 @@ int run_verify_daemon_command(int argc, char** argv) {
   }
 }
 
-}  // namespace magcal::tools
+}  // namespace magcal::programs

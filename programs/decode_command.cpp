@@ -20,7 +20,7 @@
 #include "magcal/cli/option_table.hpp"
 #include "magcal/protocol/decoder.hpp"
 
-namespace magcal::tools {
+namespace magcal::programs {
 namespace {
 
 constexpr const char* kDecodeUsageLine = "usage: magcal decode [options] FILE|-";
@@ -213,4 +213,4 @@ int run_decode_command(int argc, char** argv) {
   return decoded > 0 ? 0 : 1;
 }
 
-}  // namespace magcal::tools
+}  // namespace magcal::programs

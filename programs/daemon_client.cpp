@@ -6,7 +6,7 @@
 
 #include "magcal/cli/option_table.hpp"
 
-namespace magcal::tools {
+namespace magcal::programs {
 
 using nlohmann::json;
 
@@ -65,4 +65,4 @@ std::string token_argument(const std::string& path) {
   }
 }
 
-}  // namespace magcal::tools
+}  // namespace magcal::programs

@@ -25,7 +25,7 @@
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 
-namespace magcal::tools {
+namespace magcal::programs {
 namespace {
 
 constexpr const char* kVerifyUsageLine =
@@ -173,4 +173,4 @@ int run_verify_command(int argc, char** argv) {
   }
 }
 
-}  // namespace magcal::tools
+}  // namespace magcal::programs

@@ -14,7 +14,7 @@ namespace httplib {
 class Client;
 }
 
-namespace magcal::tools {
+namespace magcal::programs {
 
 // magcald cannot be reached, or its reply is not what the API promises (exit 2 in the tools).
 class DaemonError : public std::runtime_error {
@@ -50,4 +50,4 @@ class DaemonClient {
 // "CODE: message" of an error envelope, else the reply as it is.
 std::string error_text(const nlohmann::json& reply);
 
-}  // namespace magcal::tools
+}  // namespace magcal::programs

@@ -8,7 +8,7 @@
 
 #include "magcal/report/acceptance.hpp"
 
-namespace magcal::tools {
+namespace magcal::programs {
 
 // An existing file is read; otherwise text holding '=' is a list. Throws
 // report::AcceptanceError saying which (and why) for anything else.
@@ -21,4 +21,4 @@ report::AcceptanceLimits accept_argument(const std::string& text);
 bool report_acceptance(nlohmann::json& result, const report::AcceptanceLimits& limits,
                        const char* tool);
 
-}  // namespace magcal::tools
+}  // namespace magcal::programs

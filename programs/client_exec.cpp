@@ -13,7 +13,7 @@
 
 #include "commands.hpp"
 
-namespace magcal::tools {
+namespace magcal::programs {
 
 namespace {
 
@@ -42,4 +42,4 @@ int exec_client(int argc, char** argv) {
   return 2;
 }
 
-}  // namespace magcal::tools
+}  // namespace magcal::programs

@@ -26,7 +26,7 @@
 #include "magcal/cli/daemon_rows.hpp"
 #include "magcal/cli/option_table.hpp"
 
-namespace magcal::tools {
+namespace magcal::programs {
 namespace {
 
 using nlohmann::json;
@@ -283,4 +283,4 @@ int run_run_command(int argc, char** argv) {
   }
 }
 
-}  // namespace magcal::tools
+}  // namespace magcal::programs

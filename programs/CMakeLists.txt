@@ -1,12 +1,12 @@
 # Command-line tools sharing the daemon's libraries.
-#   magcal fit     (tools/fit_command.cpp)     offline calibration of a sample file
-#   magcal decode  (tools/decode_command.cpp)  decode a bridge capture, like gpsdecode
-#   magcal verify  (tools/verify_command.cpp)  a stored calibration judged on new samples
-#   magcal run     (tools/run_command.cpp)     the rig client of magcald (cpp-httplib's client)
-#   magcal-sim     (tools/magcal_sim.cpp)      play a bridge with a magnetometer inside
+#   magcal fit     (programs/fit_command.cpp)     offline calibration of a sample file
+#   magcal decode  (programs/decode_command.cpp)  decode a bridge capture, like gpsdecode
+#   magcal verify  (programs/verify_command.cpp)  a stored calibration judged on new samples
+#   magcal run     (programs/run_command.cpp)     the rig client of magcald (cpp-httplib's client)
+#   magcal-sim     (programs/magcal_sim.cpp)      play a bridge with a magnetometer inside
 # `magcal run` and `magcal verify --daemon` run in magcal-client, the only tool linking
 # cpp-httplib (Debian's brings OpenSSL and brotli, whose loading every `magcal fit` would pay;
-# tools/client_exec.cpp). It is installed in libexec, magcal finds it there or next to itself.
+# programs/client_exec.cpp). It is installed in libexec, magcal finds it there or next to itself.
 include(GNUInstallDirs)
 set(MAGCAL_CLIENT_DIR "${CMAKE_INSTALL_FULL_LIBEXECDIR}/magcal")
 file(RELATIVE_PATH MAGCAL_CLIENT_FROM_BINDIR "${CMAKE_INSTALL_FULL_BINDIR}" "${MAGCAL_CLIENT_DIR}")

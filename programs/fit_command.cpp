@@ -25,7 +25,7 @@
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 
-namespace magcal::tools {
+namespace magcal::programs {
 namespace {
 
 constexpr const char* kFitUsageLine = "usage: magcal fit [options] FILE|-";
@@ -279,4 +279,4 @@ int run_fit_command(int argc, char** argv) {
   }
 }
 
-}  // namespace magcal::tools
+}  // namespace magcal::programs

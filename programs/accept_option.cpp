@@ -9,7 +9,7 @@
 
 #include "magcal/cli/option_table.hpp"
 
-namespace magcal::tools {
+namespace magcal::programs {
 
 report::AcceptanceLimits read_accept_option(const std::string& text) {
   std::error_code error;
@@ -58,4 +58,4 @@ bool report_acceptance(nlohmann::json& result, const report::AcceptanceLimits& l
   return result["acceptance"]["pass"].get<bool>();
 }
 
-}  // namespace magcal::tools
+}  // namespace magcal::programs
