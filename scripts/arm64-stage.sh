@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # CI's arm64 stage: cross-builds magcal for arm64 (Raspberry Pi OS 64-bit = Debian 12 arm64) and
-# runs the tests labelled `arm64` under qemu-user.
+# runs the tests labelled `arm64` under qemu-user, then builds and checks the arm64 .deb.
 #   scripts/arm64-stage.sh [BUILD_DIR]        (default build/arm64)
 # The sysroot of :arm64 packages is cached in BUILD_DIR/sysroot (see scripts/arm64-sysroot.sh).
 # Which tests run is decided by their label, set in tests/<area>/CMakeLists.txt; the areas left
@@ -24,8 +24,20 @@ fi
 # -O2 as in RelWithDebInfo but without -g: nobody debugs these binaries, writing the debug info
 # is a large part of compiling Eigen, Asio and httplib, and -g never changes the code GCC makes.
 # (The tests add line tables, -g1: tests/CMakeLists.txt.)
+# Debian's arm64 build flags, as the package's (debian/rules: its hardening options, -g taken
+# out): the tests run the programs the .deb ships, and its build finds these objects in ccache.
+rule() { sed -n "s/^export $1 = //p" debian/rules; }
+deb_flags() {
+  DEB_BUILD_MAINT_OPTIONS=$(rule DEB_BUILD_MAINT_OPTIONS) \
+    DEB_CFLAGS_MAINT_STRIP=$(rule DEB_CFLAGS_MAINT_STRIP) \
+    DEB_CXXFLAGS_MAINT_STRIP=$(rule DEB_CXXFLAGS_MAINT_STRIP) \
+    dpkg-architecture -a arm64 -c dpkg-buildflags --get "$1" 2>/dev/null
+}
 cmake -S . -B "$build" -DCMAKE_TOOLCHAIN_FILE="$PWD/cmake/aarch64-linux-gnu.cmake" \
   -DMAGCAL_ARM64_SYSROOT="$sysroot" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_WERROR=ON \
+  "-DCMAKE_C_FLAGS=$(deb_flags CFLAGS) $(deb_flags CPPFLAGS)" \
+  "-DCMAKE_CXX_FLAGS=$(deb_flags CXXFLAGS) $(deb_flags CPPFLAGS)" \
+  "-DCMAKE_EXE_LINKER_FLAGS=$(deb_flags LDFLAGS)" \
   "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O2 -DNDEBUG" "-DCMAKE_C_FLAGS_RELWITHDEBINFO=-O2 -DNDEBUG" \
   -DMAGCAL_BUILD_BENCH=OFF -DMAGCAL_FUZZ=OFF "${launcher[@]}" >/dev/null
 began=$SECONDS
@@ -61,3 +73,8 @@ if ! diff -u "$build/fit-figures-amd64.txt" "$build/fit-figures-arm64.txt"; then
   exit 1
 fi
 echo "arm64: $(wc -l <"$build/fit-figures-arm64.txt") accuracy/honesty figures identical to amd64's"
+
+# The arm64 .deb, from these objects (ccache), and its checks (scripts/arm64-deb.sh says which).
+began=$SECONDS
+scripts/arm64-deb.sh "$build"
+echo "arm64: the .deb built and checked in $((SECONDS - began)) s"

@@ -8,7 +8,8 @@
 #             Debian 12 container (ctest label systemd; root)
 #   asan    - the whole suite again under ASan + UBSan, -fno-sanitize-recover=all
 #   fuzz    - each libFuzzer target for MAGCAL_FUZZ_SECONDS (30) on top of its replayed corpus
-#   arm64   - cross-build for arm64, the `arm64`-labelled tests under qemu-user (scripts/arm64-stage.sh)
+#   arm64   - cross-build for arm64, the `arm64`-labelled tests under qemu-user, the arm64 .deb
+#             built and checked (scripts/arm64-stage.sh)
 #   tsan    - the web and daemon tests (the threaded parts) under ThreadSanitizer
 # MAGCAL_STAGES="release asan" picks stages (default: all but tsan); they run in the
 # order above whatever the order named. Cheap before dear, so that a failure shows early: the
