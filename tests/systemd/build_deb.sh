@@ -65,8 +65,10 @@ if [[ -n $arch ]]; then
   export MAGCAL_ARM64_SYSROOT_LISTED=$sysroot_dir/$sysroot_name
   export MAGCAL_ARM64_SYSROOT=$pkg/magcal/build/deb/sysroot/$sysroot_name
 fi
+launcher_env=(CMAKE_CXX_COMPILER_LAUNCHER=$launcher CMAKE_C_COMPILER_LAUNCHER=$launcher)
+[[ -z $arch ]] || launcher_env=(MAGCAL_COMPILER_LAUNCHER=$launcher)  # debian/rules says why
 (cd "$pkg/magcal" &&
-  CMAKE_CXX_COMPILER_LAUNCHER=$launcher CMAKE_C_COMPILER_LAUNCHER=$launcher \
+  env "${launcher_env[@]}" \
     DEB_BUILD_OPTIONS="parallel=${MAGCAL_JOBS:-2} noautodbgsym" \
     "${buildpackage[@]}" >"$pkg/build.log" 2>&1) ||
   { tail -n 40 "$pkg/build.log" >&2; echo "build_deb: dpkg-buildpackage failed (log: $pkg/build.log)" >&2; exit 1; }
