@@ -48,7 +48,7 @@ for f in "${elves[@]}"; do
 done
 
 # Package names of a Depends field: alternatives split, versions and arch qualifiers dropped.
-names() { tr ',|' '\n\n' | sed -e 's/(.*)//' -e 's/:.*//' -e 's/ //g' | sed '/^$/d' | sort -u; }
+names() { tr ',|' '\n' | sed -e 's/(.*)//' -e 's/:.*//' -e 's/ //g' | sed '/^$/d' | sort -u; }
 depends=$(dpkg-deb -f "$deb" Depends | names)
 amd64_depends=$(dpkg-deb -f "$amd64_deb" Depends | names)
 if [[ $depends != "$amd64_depends" ]]; then

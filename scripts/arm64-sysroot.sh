@@ -91,7 +91,7 @@ for deb in "$dir"/debs/*.deb; do
   [[ $(dpkg-deb -f "$deb" Multi-Arch) == same ]] && info=$pkg:$(dpkg-deb -f "$deb" Architecture)
   dpkg-deb -f "$deb" | sed '1a Status: install ok installed' >>"$admin/status"
   echo >>"$admin/status"
-  rm -rf "$ctrl"/*
+  rm -rf "${ctrl:?}"/*
   dpkg-deb --control "$deb" "$ctrl"
   for f in "$ctrl"/*; do
     [[ ${f##*/} == control ]] || cp "$f" "$admin/info/$info.${f##*/}"

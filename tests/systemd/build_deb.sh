@@ -65,8 +65,8 @@ if [[ -n $arch ]]; then
   export MAGCAL_ARM64_SYSROOT_LISTED=$sysroot_dir/$sysroot_name
   export MAGCAL_ARM64_SYSROOT=$pkg/magcal/build/deb/sysroot/$sysroot_name
 fi
-launcher_env=(CMAKE_CXX_COMPILER_LAUNCHER=$launcher CMAKE_C_COMPILER_LAUNCHER=$launcher)
-[[ -z $arch ]] || launcher_env=(MAGCAL_COMPILER_LAUNCHER=$launcher)  # debian/rules says why
+launcher_env=("CMAKE_CXX_COMPILER_LAUNCHER=$launcher" "CMAKE_C_COMPILER_LAUNCHER=$launcher")
+[[ -z $arch ]] || launcher_env=("MAGCAL_COMPILER_LAUNCHER=$launcher")  # debian/rules says why
 (cd "$pkg/magcal" &&
   env "${launcher_env[@]}" \
     DEB_BUILD_OPTIONS="parallel=${MAGCAL_JOBS:-2} noautodbgsym" \
