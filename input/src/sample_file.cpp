@@ -108,6 +108,73 @@ bool parse_short_decimal(std::string_view text, double& value) {
   return true;
 }
 
+// The common data line read in one scan: blanks, then fields that are plain decimals
+// [-]ddd[.ddd] of at most 15 digits parsed as they are split (the separate splitter and parser
+// each read every character: 14 % and 11 % of a 1e6-line `magcal fit` in perf). Only the
+// fields up to the last selected column are looked at, as the general path checks no others.
+// Returns false, having changed nothing, on any line it does not fully understand (a comment,
+// a tag, a timestamp, an empty or unusual field, exponents, '+', long numbers): that line goes
+// the general way, so both give the same samples, errors and counts.
+bool parse_plain_line(std::string_view line, const std::array<std::size_t, 3>& columns,
+                      Eigen::Vector3d& sample) {
+  static constexpr double kPowersOfTen[] = {1e0, 1e1, 1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                                            1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
+  constexpr int kMaxDigits = 15;  // as parse_short_decimal
+  const std::size_t last_column = std::max({columns[0], columns[1], columns[2]});
+  const char* p = line.data();
+  const char* const end = p + line.size();
+  const auto is_digit = [](char c) { return c >= '0' && c <= '9'; };
+  while (p != end && is_blank(*p)) ++p;
+  // Not a comment, a JSON object or a tagged record ("Raw:"), which start otherwise.
+  if (p == end || !(is_digit(*p) || *p == '-')) return false;
+  for (std::size_t field = 0;; ++field) {
+    const bool selected = field == columns[0] || field == columns[1] || field == columns[2];
+    if (selected) {
+      const bool negative = p != end && *p == '-';
+      if (negative) ++p;
+      if (p == end || !is_digit(*p)) return false;
+      std::uint64_t whole = 0;
+      int digits = 0;
+      int fraction_digits = 0;
+      for (; p != end && is_digit(*p); ++p, ++digits) {
+        whole = whole * 10 + static_cast<std::uint64_t>(*p - '0');
+      }
+      if (p != end && *p == '.') {
+        ++p;
+        if (p == end || !is_digit(*p)) return false;
+        for (; p != end && is_digit(*p); ++p, ++digits, ++fraction_digits) {
+          whole = whole * 10 + static_cast<std::uint64_t>(*p - '0');
+        }
+      }
+      if (digits > kMaxDigits) return false;
+      if (p != end && *p != ',' && !is_blank(*p)) return false;
+      const double magnitude =
+          static_cast<double>(whole) / kPowersOfTen[static_cast<std::size_t>(fraction_digits)];
+      const double value = negative ? -magnitude : magnitude;
+      for (std::size_t axis = 0; axis < 3; ++axis) {
+        if (columns[axis] == field) sample[static_cast<Eigen::Index>(axis)] = value;
+      }
+    } else {
+      // An unselected field: any non-empty text, as split_fields takes it, but no ':' (a
+      // serial-monitor timestamp, "12:01:02.345 ->", is dropped before the fields are split).
+      const char* const begin = p;
+      while (p != end && *p != ',' && !is_blank(*p)) {
+        if (*p == ':') return false;
+        ++p;
+      }
+      if (p == begin) return false;
+    }
+    if (field == last_column) return true;
+    // The separator: blanks, at most one comma, blanks; the next field must start after it.
+    while (p != end && is_blank(*p)) ++p;
+    if (p != end && *p == ',') {
+      ++p;
+      while (p != end && is_blank(*p)) ++p;
+    }
+    if (p == end || *p == ',') return false;
+  }
+}
+
 NumberKind parse_number(std::string_view text, double& value) {
   if (text.empty()) return NumberKind::not_a_number;
   // from_chars rejects a leading '+', which some loggers write.
@@ -281,6 +348,13 @@ class SampleFileReader {
 
   void feed(std::string_view line, std::size_t line_number) {
     bytes_fed_ += line.size() + 1;
+    if (columns_known_ && state_ == ReaderState::expecting_data && !json_keys_) {
+      Eigen::Vector3d sample;
+      if (parse_plain_line(line, file_.columns, sample)) {
+        keep(sample);
+        return;
+      }
+    }
     std::string_view trimmed = without_timestamp(trim(line));
     if (trimmed.empty() || trimmed.front() == '#') return;
     if (trimmed.front() == '{') {

@@ -3,6 +3,7 @@
 #include <bit>
 #include <cstdint>
 #include <cstdlib>
+#include <optional>
 #include <random>
 #include <sstream>
 #include <string>
@@ -104,6 +105,87 @@ TEST(SampleFile, ReadsEveryPlainDecimalToTheBitAsStrtodDoes) {
     ASSERT_EQ(std::bit_cast<std::uint64_t>(got), std::bit_cast<std::uint64_t>(expected[i]))
         << "number " << i << ": " << got << " against " << expected[i];
   }
+}
+
+// A data line after the first is read by a one-scan path that hands any line it does not fully
+// understand to the general reader; the first line always goes the general way. So each random
+// line, read as the first (after no other) and as the second (after "0,0,0"), must give the same
+// sample, or the same error, or be skipped alike: the fast path changes nothing it reads.
+TEST(SampleFile, ReadsADataLineAsTheFirstLineIsRead) {
+  std::mt19937_64 random(5883);
+  const auto pick = [&random](const std::vector<std::string>& from) {
+    return from[random() % from.size()];
+  };
+  const auto number = [&random] {
+    std::string out = random() % 3 == 0 ? "-" : "";
+    const int whole = 1 + static_cast<int>(random() % 17);
+    for (int i = 0; i < whole; ++i) out += static_cast<char>('0' + random() % 10);
+    if (random() % 2 != 0) {
+      out += '.';
+      const int fraction = static_cast<int>(random() % 5);  // 0: "12." is not a plain decimal
+      for (int i = 0; i < fraction; ++i) out += static_cast<char>('0' + random() % 10);
+    }
+    return out;
+  };
+  const std::vector<std::string> odd_fields = {
+      "",     ".5",  "+4", "1e3", "-",  "nan",   "inf",          "1e999", "x",  "mx",   "1:2",
+      "12.x", "--1", "#",  "{",   "->", "Raw:1", "12:01:02.345", "0x10",  "1,", "-0.00"};
+  const std::vector<std::string> separators = {",", " ", "\t", " , ", ",,", ", ", " ,", "\t,\t"};
+  const std::vector<std::string> edges = {"", " ", "\t", "\r", ",", " \r"};
+  const std::vector<std::vector<std::string>> column_sets = {
+      {"1", "2", "3"}, {"2", "4", "3"}, {"5", "1", "3"}, {"3", "4", "5"}};
+  const auto strip_line_number = [](const std::string& message) {
+    const auto colon = message.find(": ");
+    return message.starts_with("line ") ? message.substr(colon + 2) : message;
+  };
+  int fast_candidates = 0;
+  for (int round = 0; round < 6000; ++round) {
+    std::string line = pick(edges);
+    const int fields = static_cast<int>(random() % 7);
+    for (int f = 0; f < fields; ++f) {
+      if (f > 0) line += pick(separators);
+      line += random() % 6 == 0 ? pick(odd_fields) : number();
+    }
+    line += pick(edges);
+    if (random() % 20 == 0) line = "12:01:02.345 -> " + line;
+    if (random() % 20 == 0) line = "Raw:" + line;
+    if (random() % 30 == 0) line = "# " + line;
+    const std::vector<std::string>& columns = column_sets[random() % column_sets.size()];
+    SCOPED_TRACE("line '" + line + "', columns " + columns[0] + "," + columns[1] + "," +
+                 columns[2]);
+    for (const bool skip_bad : {false, true}) {
+      std::optional<SampleFile> alone;
+      std::optional<SampleFile> second;
+      std::string alone_error;
+      std::string second_error;
+      try {
+        alone = read(line + "\n", columns, skip_bad);
+      } catch (const SampleFileError& e) {
+        alone_error = strip_line_number(e.what());
+      }
+      try {
+        second = read("0,0,0,0,0\n" + line + "\n", columns, skip_bad);
+      } catch (const SampleFileError& e) {
+        second_error = strip_line_number(e.what());
+      }
+      // As a first line, a line with few numbers is a header or metadata, not a bad sample.
+      if (alone && (alone->header || alone->ignored_lines > 0)) continue;
+      ++fast_candidates;
+      ASSERT_EQ(alone_error, second_error);
+      if (!alone) continue;
+      ASSERT_TRUE(second);
+      ASSERT_EQ(second->samples.size(), alone->samples.size() + 1);
+      EXPECT_EQ(second->skipped_lines, alone->skipped_lines);
+      EXPECT_EQ(second->ignored_lines, alone->ignored_lines);
+      if (!alone->samples.empty()) {
+        for (Eigen::Index axis = 0; axis < 3; ++axis) {
+          ASSERT_EQ(std::bit_cast<std::uint64_t>(second->samples[1](axis)),
+                    std::bit_cast<std::uint64_t>(alone->samples[0](axis)));
+        }
+      }
+    }
+  }
+  EXPECT_GT(fast_candidates, 6000);  // most lines were compared, not skipped as headers
 }
 
 TEST(SampleFile, KeepsTheHeaderNamesAndTheChosenColumns) {
