@@ -2,6 +2,7 @@
 // Bytes stream through one fixed buffer (LineStream); each line is parsed where it lies.
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cctype>
 #include <cerrno>
 #include <charconv>
@@ -108,18 +109,58 @@ bool parse_short_decimal(std::string_view text, double& value) {
   return true;
 }
 
+// Bytes readable past the end of any line handed to the reader: parse_plain_line loads 8
+// bytes at a time. LineStream's buffer has them.
+constexpr std::size_t kLineSlackBytes = 8;
+
+// A run of decimal digits at p read in one 8-byte step (the SWAR method of D. Lemire, "Number
+// parsing at a gigabyte per second", 2021): no loop whose length varies from number to number,
+// whose mispredicted exits cost more than the arithmetic. Reads p[0..8) (kLineSlackBytes past
+// `end` at most) but takes no byte at or past `end`. length 8 means "8 or more": the caller
+// leaves such a number to the general path.
+struct DigitRun {
+  std::uint64_t value = 0;
+  int length = 0;
+};
+
+// Inlined: a call per number cost 9 % of a 1e6-line fit (perf).
+[[gnu::always_inline]] inline DigitRun digit_run(const char* p, const char* end) {
+  std::uint64_t chunk = 0;
+  std::memcpy(&chunk, p, sizeof chunk);
+  if constexpr (std::endian::native == std::endian::big) chunk = __builtin_bswap64(chunk);
+  // A byte's top bit set here: not '0'..'9' (below '0' wraps, above '9' reaches 0x80). The
+  // digits before the first such byte neither carry nor borrow, so that byte is flagged right.
+  const std::uint64_t non_digit =
+      ((chunk + 0x4646464646464646) | (chunk - 0x3030303030303030)) & 0x8080808080808080;
+  const auto length = static_cast<int>(
+      std::min<std::ptrdiff_t>(non_digit == 0 ? 8 : std::countr_zero(non_digit) / 8, end - p));
+  DigitRun run;
+  run.length = length;
+  if (length == 0 || length == 8) return run;
+  // The digits' values, moved up past (8 - length) zero bytes, read as "000ddddd".
+  std::uint64_t v = (chunk - 0x3030303030303030) << (8 * (8 - length));
+  v = (v * 10) + (v >> 8);  // each 16-bit lane: two digits
+  v = (((v & 0x000000FF000000FF) * (100 + (1000000ULL << 32))) +
+       (((v >> 16) & 0x000000FF000000FF) * (1 + (10000ULL << 32)))) >>
+      32;
+  run.value = v;
+  return run;
+}
+
 // The common data line read in one scan: blanks, then fields that are plain decimals
-// [-]ddd[.ddd] of at most 15 digits parsed as they are split (the separate splitter and parser
-// each read every character: 14 % and 11 % of a 1e6-line `magcal fit` in perf). Only the
-// fields up to the last selected column are looked at, as the general path checks no others.
-// Returns false, having changed nothing, on any line it does not fully understand (a comment,
-// a tag, a timestamp, an empty or unusual field, exponents, '+', long numbers): that line goes
-// the general way, so both give the same samples, errors and counts.
+// [-]ddd[.ddd] (fewer than 8 digits each side of the point) parsed as they are split (the
+// separate splitter and parser each read every character: 14 % and 11 % of a 1e6-line `magcal
+// fit` in perf). The value is parse_short_decimal's, an exact integer over an exact power of
+// ten. Only the fields up to the last selected column are looked at, as the general path
+// checks no others. Returns false, having changed nothing, on any line it does not fully
+// understand (a comment, a tag, a timestamp, an empty or unusual field, exponents, '+', long
+// numbers): that line goes the general way, so both give the same samples, errors and counts.
+// Needs kLineSlackBytes readable past the line's end.
 bool parse_plain_line(std::string_view line, const std::array<std::size_t, 3>& columns,
                       Eigen::Vector3d& sample) {
-  static constexpr double kPowersOfTen[] = {1e0, 1e1, 1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
-                                            1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
-  constexpr int kMaxDigits = 15;  // as parse_short_decimal
+  static constexpr double kPowersOfTen[] = {1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7};
+  static constexpr std::uint64_t kIntegerPowersOfTen[] = {1,     10,     100,     1000,
+                                                          10000, 100000, 1000000, 10000000};
   const std::size_t last_column = std::max({columns[0], columns[1], columns[2]});
   const char* p = line.data();
   const char* const end = p + line.size();
@@ -130,23 +171,22 @@ bool parse_plain_line(std::string_view line, const std::array<std::size_t, 3>& c
   for (std::size_t field = 0;; ++field) {
     const bool selected = field == columns[0] || field == columns[1] || field == columns[2];
     if (selected) {
-      const bool negative = p != end && *p == '-';
+      const bool negative = *p == '-';
       if (negative) ++p;
-      if (p == end || !is_digit(*p)) return false;
-      std::uint64_t whole = 0;
-      int digits = 0;
+      const DigitRun integer = digit_run(p, end);
+      if (integer.length == 0 || integer.length == 8) return false;
+      p += integer.length;
+      std::uint64_t whole = integer.value;
       int fraction_digits = 0;
-      for (; p != end && is_digit(*p); ++p, ++digits) {
-        whole = whole * 10 + static_cast<std::uint64_t>(*p - '0');
-      }
       if (p != end && *p == '.') {
         ++p;
-        if (p == end || !is_digit(*p)) return false;
-        for (; p != end && is_digit(*p); ++p, ++digits, ++fraction_digits) {
-          whole = whole * 10 + static_cast<std::uint64_t>(*p - '0');
-        }
+        const DigitRun fraction = digit_run(p, end);
+        if (fraction.length == 0 || fraction.length == 8) return false;
+        p += fraction.length;
+        fraction_digits = fraction.length;
+        // At most 7 + 7 digits: below parse_short_decimal's 15, an exact double.
+        whole = whole * kIntegerPowersOfTen[fraction_digits] + fraction.value;
       }
-      if (digits > kMaxDigits) return false;
       if (p != end && *p != ',' && !is_blank(*p)) return false;
       const double magnitude =
           static_cast<double>(whole) / kPowersOfTen[static_cast<std::size_t>(fraction_digits)];
@@ -686,7 +726,9 @@ namespace {
 class LineStream {
  public:
   explicit LineStream(SampleFileReader& reader)
-      : reader_(reader), buffer_(new char[kMaxLineBytes]) {}
+      // Zeroed, with kLineSlackBytes after the last byte a line can hold: parse_plain_line
+      // reads there.
+      : reader_(reader), buffer_(new char[kMaxLineBytes + kLineSlackBytes]()) {}
 
   template <typename ReadSome>
   void run(ReadSome&& read_some) {
