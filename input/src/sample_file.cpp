@@ -357,6 +357,23 @@ void advise_huge_pages(const void* data, std::size_t bytes) {
   if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
 }
 
+// Faults in the first `bytes` of a buffer about to be filled, in one call: in this VM every
+// first touch of a page traps (perf of a 1e5-line `magcal fit`: 8 % in the stores into the
+// sample vector). The kernel zeroes the same pages either way; only the traps go. Advice only:
+// before Linux 5.14 (no MADV_POPULATE_WRITE) or where it is refused, the pages fault as before.
+void populate(const void* data, std::size_t bytes) {
+#if defined(MADV_POPULATE_WRITE)
+  const auto page = static_cast<std::uintptr_t>(::sysconf(_SC_PAGESIZE));
+  const auto first = reinterpret_cast<std::uintptr_t>(data);
+  const std::uintptr_t begin = (first + page - 1) / page * page;
+  const std::uintptr_t end = (first + bytes) / page * page;
+  if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_POPULATE_WRITE);
+#else
+  (void)data;
+  (void)bytes;
+#endif
+}
+
 // The PJRC MotionCal serial format: "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" (accelerometer 8192 LSB/g,
 // gyroscope 16 LSB/(deg/s), magnetometer 10 LSB/uT); the magnetometer is fields 7-9.
 constexpr std::array<std::size_t, 3> kMotionCalRawColumns{6, 7, 8};
@@ -485,6 +502,8 @@ class SampleFileReader {
       const std::size_t per_sample = std::max<std::size_t>(1, bytes_fed_ / kLinesBeforeReserve);
       file_.samples.reserve(expected_bytes_ / per_sample * 9 / 8 + kLinesBeforeReserve);
       advise_huge_pages(file_.samples.data(), file_.samples.capacity() * sizeof(Eigen::Vector3d));
+      // The expected samples without the spare eighth, which a file of even lines leaves unused.
+      populate(file_.samples.data(), expected_bytes_ / per_sample * sizeof(Eigen::Vector3d));
       expected_bytes_ = 0;
     }
   }
