@@ -25,7 +25,6 @@
 #include <cstring>
 #include <ctime>
 #include <memory>
-#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -33,6 +32,7 @@
 #include "magcal/cli/option_table.hpp"
 #include "magcal/protocol/command.hpp"
 #include "magcal/protocol/decoder.hpp"
+#include "magcal/sim/option_table.hpp"
 #include "magcal/sim/simulator.hpp"
 
 namespace {
@@ -58,89 +58,24 @@ double parse_number(const std::string& text) {
   return value;
 }
 
-std::uint64_t parse_count(const std::string& text) {
-  char* end = nullptr;
-  errno = 0;
-  if (text.empty() || text[0] == '-') throw std::invalid_argument("is not a count");
-  const unsigned long long value = std::strtoull(text.c_str(), &end, 10);
-  if (end == text.c_str() || *end != '\0' || errno != 0)
-    throw std::invalid_argument("is not a count");
-  return value;
-}
-
 // What the command line sets: the simulator's options and where its frames go.
 struct SimCommand {
-  magcal::sim::SimOptions sim;
-  std::string output_path, samples_path, truth_path;
-  std::optional<double> field_ut;  // --field, over the truth file's
+  std::string output_path, samples_path;
   bool use_pty = false;
   double linger_s = 10;
   bool help = false;
   bool version = false;
 };
 
-// Every option of magcal-sim: the parser and --help both come from this table.
-const std::vector<magcal::cli::Option<SimCommand>>& sim_options() {
-  namespace protocol = magcal::protocol;
+// magcal-sim's own options; the simulator's come from sim::sim_option_table, as the daemon's
+// `--device sim:...` reads them. The parser and --help both come from the two tables.
+const std::vector<magcal::cli::Option<SimCommand>>& program_options() {
   using O = SimCommand;
   using V = const std::string&;
   static const std::vector<magcal::cli::Option<O>> table = {
-      {{"format", "F", "binary", "what the bridge sends: binary, ascii or motioncal"},
-       [](O& o, V v) {
-         const auto format = protocol::parse_format(v);
-         if (!format || *format == protocol::Format::automatic)
-           throw std::invalid_argument("is not one of binary, ascii, motioncal");
-         o.sim.format = *format;
-       }},
-      {{"chip", "C", "hmc5883l", "the magnetometer: hmc5883l or qmc5883l"},
-       [](O& o, V v) {
-         const auto chip = protocol::parse_chip(v);
-         if (!chip) throw std::invalid_argument("is not one of hmc5883l, qmc5883l");
-         o.sim.chip = *chip;
-       }},
-      {{"gain", "CODE", "1", "gain setting sent in binary frames, 0..255"},
-       [](O& o, V v) {
-         const std::uint64_t code = parse_count(v);
-         if (code > 255) throw std::invalid_argument("is not a gain code 0..255");
-         o.sim.gain_code = static_cast<std::uint8_t>(code);
-       }},
-      {{"rate", "HZ", "75", "frames per second, 0 = as fast as possible"},
-       [](O& o, V v) { o.sim.rate_hz = parse_number(v); }},
-      {{"count", "N", "until interrupted", "frames to emit"},
-       [](O& o, V v) { o.sim.count = parse_count(v); }},
-      {{"seed", "N", "1", "random seed"}, [](O& o, V v) { o.sim.seed = parse_count(v); }},
-      {{"noise", "SIGMA", "3.6", "Gaussian sensor noise, counts"},
-       [](O& o, V v) { o.sim.noise_counts = parse_number(v); }},
-      {{"truth", "FILE.json", "the thesis's shape",
-        "{\"field_ut\": F, \"soft_iron\": [[..],[..],[..]], \"hard_iron_ut\": [..]}: the "
-        "field and the distortion the sensor sees"},
-       [](O& o, V v) { o.truth_path = v; }},
-      {{"field", "UT", "48, mid-latitude", "the field's strength, uT (over --truth's)"},
-       [](O& o, V v) { o.field_ut = parse_number(v); }},
-      {{"cap", "DEG", "180 = all", "directions within DEG of --cap-axis"},
-       [](O& o, V v) { o.sim.cap_deg = parse_number(v); }},
-      {{"cap-axis", "X,Y,Z", "0,0,1", "axis of the cap"},
-       [](O& o, V v) {
-         double axis[3];
-         if (std::sscanf(v.c_str(), "%lf,%lf,%lf", &axis[0], &axis[1], &axis[2]) != 3)
-           throw std::invalid_argument("is not X,Y,Z");
-         for (int k = 0; k < 3; ++k) o.sim.cap_axis[k] = axis[k];
-       }},
-      {{"turn", "DEG", "3", "RMS turning speed, degrees per frame"},
-       [](O& o, V v) { o.sim.turn_deg_per_frame = parse_number(v); }},
-      {{"stuck", "x|y|z", "", "a failing sensor: that axis reads 17 counts"},
-       [](O& o, V v) {
-         if (v != "x" && v != "y" && v != "z") throw std::invalid_argument("is not x, y or z");
-         o.sim.stuck_axis = v[0] - 'x';
-       }},
-      {{"faults", "corrupt=P,garbage=P,drop=P,overflow=P", "", "fault probabilities per frame"},
-       [](O& o, V v) {
-         try {
-           o.sim.faults = magcal::sim::parse_faults(v);
-         } catch (const std::invalid_argument& e) {
-           throw magcal::cli::UsageError(e.what());
-         }
-       }},
+      {{"faults", "corrupt=P,garbage=P,drop=P,overflow=P", "",
+        "the four fault probabilities above in one option"},
+       [](O&, V) {}},  // stored in the simulator's settings (parse_command_line)
       {{"output", "PATH", "stdout", "write to a file or tty (a tty is set raw)"},
        [](O& o, V v) { o.output_path = v; }},
       {{"pty", "", "",
@@ -158,6 +93,43 @@ const std::vector<magcal::cli::Option<SimCommand>>& sim_options() {
   return table;
 }
 
+std::vector<const magcal::cli::OptionText*> all_rows() {
+  std::vector<const magcal::cli::OptionText*> rows =
+      magcal::cli::rows_of(magcal::sim::sim_option_table());
+  for (const magcal::cli::OptionText* row : magcal::cli::rows_of(program_options()))
+    rows.push_back(row);
+  return rows;
+}
+
+// Applies the command line in its order: a row of the simulator's table to `settings`, one of
+// magcal-sim's own to `command`. Throws cli::UsageError.
+void parse_command_line(int argc, char** argv, magcal::sim::SimSettings& settings,
+                        SimCommand& command) {
+  namespace cli = magcal::cli;
+  const auto& sim_rows = magcal::sim::sim_option_table();
+  const auto& own_rows = program_options();
+  const cli::Tokens tokens =
+      cli::tokenize(std::vector<std::string>(argv + (argc > 0 ? 1 : 0), argv + argc), all_rows());
+  if (!tokens.operands.empty())
+    throw cli::UsageError("unexpected argument '" + tokens.operands.front() + "'");
+  for (const cli::Given& given : tokens.given) {
+    if (given.row < sim_rows.size()) {
+      cli::apply(sim_rows[given.row], given.value, settings);
+      continue;
+    }
+    const cli::Option<SimCommand>& row = own_rows[given.row - sim_rows.size()];
+    if (row.name == "faults") {
+      try {
+        settings.options.faults = magcal::sim::parse_faults(given.value);
+      } catch (const std::invalid_argument& e) {
+        throw cli::UsageError(e.what());
+      }
+    } else {
+      cli::apply(row, given.value, command);
+    }
+  }
+}
+
 void print_help() {
   const std::string text =
       std::string(kUsageLine) +
@@ -165,7 +137,7 @@ void print_help() {
       "Plays a USB-serial bridge with a magnetometer inside a device turned by hand.\n"
       "\n"
       "options:\n" +
-      magcal::cli::options_help(sim_options()) +
+      magcal::cli::options_help(all_rows()) +
       "\n"
       "A reader that stops reading makes magcal-sim wait (backpressure, no busy loop); a tty that\n"
       "hangs up (EIO) is retried every 200 ms; a closed stdout pipe ends it quietly.\n"
@@ -244,9 +216,9 @@ timespec add_seconds(timespec t, double seconds) {
 int main(int argc, char** argv) {
   using namespace magcal;
   SimCommand given;  // the command line
+  sim::SimSettings settings;
   try {
-    const std::vector<std::string> operands = cli::parse(sim_options(), argc, argv, given);
-    if (!operands.empty()) usage_error("unexpected argument '" + operands.front() + "'");
+    parse_command_line(argc, argv, settings, given);
   } catch (const cli::UsageError& error) {
     usage_error(error.what());
   }
@@ -258,24 +230,20 @@ int main(int argc, char** argv) {
     std::printf("magcal-sim %s\n", MAGCAL_VERSION);
     return 0;
   }
-  sim::SimOptions& options = given.sim;
   const std::string& output_path = given.output_path;
   const std::string& samples_path = given.samples_path;
-  const std::string& truth_path = given.truth_path;
   const bool use_pty = given.use_pty;
   const double linger_s = given.linger_s;
-  const std::optional<double>& field_ut = given.field_ut;
   if (use_pty && !output_path.empty()) usage_error("--pty and --output exclude each other");
   if (!(linger_s >= 0)) usage_error("--linger must be >= 0");
 
   std::unique_ptr<sim::BridgeSimulator> simulator;
   try {
-    if (!truth_path.empty()) options.truth = sim::load_truth_file(truth_path);
-    if (field_ut) options.truth.field_ut = *field_ut;
-    simulator = std::make_unique<sim::BridgeSimulator>(options);
+    simulator = std::make_unique<sim::BridgeSimulator>(sim::finish(settings));
   } catch (const std::invalid_argument& e) {
     usage_error(e.what());
   }
+  const sim::SimOptions options = simulator->options();  // as started (commands change rates)
 
   struct sigaction action {};
   action.sa_handler = on_signal;

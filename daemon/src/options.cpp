@@ -49,8 +49,7 @@ const std::vector<cli::Option<Options>>& option_table() {
   static const std::vector<cli::Option<Options>> table = {
       {{"device", "PATH|sim[:k=v,...]", "sim",
         "tty of the bridge (/dev/ttyUSB0, /dev/serial/by-id/..., /dev/magcal-bridge), or the "
-        "built-in simulated bridge (keys as magcal-sim: rate, noise, seed, format, chip, cap, "
-        "corrupt, garbage, drop, overflow)"},
+        "built-in simulated bridge (keys: magcal-sim's options, which `magcal-sim --help` lists)"},
        [](Options& o, const std::string& v) {
          if (v.empty())
            throw std::invalid_argument("expected a tty path, sim or sim:key=value,...");

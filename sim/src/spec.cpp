@@ -1,5 +1,6 @@
-// Option parsing and validation for the simulator: the daemon's `--device sim:...` spec,
-// magcal-sim's --faults, the --truth JSON file.
+// The simulator's option table and what reads through it: the daemon's `--device sim:...`
+// spec, magcal-sim's --faults, the --truth JSON file; and the options' validation.
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <fstream>
@@ -9,7 +10,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "magcal/sim/simulator.hpp"
+#include "magcal/sim/option_table.hpp"
 
 namespace magcal::sim {
 namespace {
@@ -18,33 +19,43 @@ namespace {
   throw std::invalid_argument(message);
 }
 
-double parse_double(std::string_view key, std::string_view text) {
+// The setters' parsers. Each throws std::invalid_argument with a phrase that completes
+// "<option> '<value>' ..." (cli::Option's convention).
+double number(std::string_view text) {
   double value = 0;
   const auto result = std::from_chars(text.data(), text.data() + text.size(), value);
   if (text.empty() || result.ec != std::errc() || result.ptr != text.data() + text.size() ||
       !std::isfinite(value)) {
-    fail("bad value '" + std::string(text) + "' for " + std::string(key) + ": not a number");
+    fail("is not a number");
   }
   return value;
 }
 
-std::uint64_t parse_uint(std::string_view key, std::string_view text) {
+std::uint64_t whole_number(std::string_view text) {
   std::uint64_t value = 0;
   const auto result = std::from_chars(text.data(), text.data() + text.size(), value);
   if (text.empty() || result.ec != std::errc() || result.ptr != text.data() + text.size()) {
-    fail("bad value '" + std::string(text) + "' for " + std::string(key) +
-         ": not a non-negative integer");
+    fail("is not a non-negative integer");
   }
   return value;
 }
 
-double parse_probability(std::string_view key, std::string_view text) {
-  const double p = parse_double(key, text);
-  if (p < 0 || p > 1) {
-    fail("bad value '" + std::string(text) + "' for " + std::string(key) +
-         ": a probability must be in [0, 1]");
-  }
+double probability(std::string_view text) {
+  const double p = number(text);
+  if (p < 0 || p > 1) fail("is not a probability in [0, 1]");
   return p;
+}
+
+// X:Y:Z, since ',' separates a spec's keys; X,Y,Z too, which a command line allows.
+void set_axis(double axis[3], std::string_view text) {
+  const char separator = text.find(':') != std::string_view::npos ? ':' : ',';
+  std::string_view rest = text;
+  for (int k = 0; k < 3; ++k) {
+    const std::size_t cut = rest.find(separator);
+    if ((k < 2) != (cut != std::string_view::npos)) fail("is not X:Y:Z");
+    axis[k] = number(rest.substr(0, cut));
+    rest = cut == std::string_view::npos ? std::string_view() : rest.substr(cut + 1);
+  }
 }
 
 // Calls `each(key, value)` for every "key=value" of a comma-separated list.
@@ -61,21 +72,6 @@ void for_each_pair(std::string_view spec, const char* what, Each each) {
     }
     each(item.substr(0, eq), item.substr(eq + 1));
   }
-}
-
-bool set_fault(Faults& faults, std::string_view key, std::string_view value) {
-  if (key == "corrupt") {
-    faults.corrupt = parse_probability(key, value);
-  } else if (key == "garbage") {
-    faults.garbage = parse_probability(key, value);
-  } else if (key == "drop") {
-    faults.drop = parse_probability(key, value);
-  } else if (key == "overflow") {
-    faults.overflow = parse_probability(key, value);
-  } else {
-    return false;
-  }
-  return true;
 }
 
 bool all_finite(const Truth& truth) {
@@ -98,17 +94,6 @@ double determinant(const double k[3][3]) {
 }
 
 }  // namespace
-
-Faults parse_faults(const std::string& spec) {
-  Faults faults;
-  for_each_pair(spec, "faults", [&](std::string_view key, std::string_view value) {
-    if (!set_fault(faults, key, value)) {
-      fail("faults: unknown fault '" + std::string(key) +
-           "' (known: corrupt, garbage, drop, overflow)");
-    }
-  });
-  return faults;
-}
 
 namespace {
 
@@ -194,79 +179,132 @@ void validate(const SimOptions& o) {
   }
 }
 
+const std::vector<cli::Option<SimSettings>>& sim_option_table() {
+  using S = SimSettings;
+  using V = const std::string&;
+  static const std::vector<cli::Option<S>> table = {
+      {{"format", "F", "binary", "what the bridge sends: binary, ascii or motioncal"},
+       [](S& s, V v) {
+         const auto format = protocol::parse_format(v);
+         if (!format || *format == protocol::Format::automatic)
+           fail("is not one of binary, ascii, motioncal");
+         s.options.format = *format;
+       }},
+      {{"chip", "C", "hmc5883l", "the magnetometer: hmc5883l or qmc5883l"},
+       [](S& s, V v) {
+         const auto chip = protocol::parse_chip(v);
+         if (!chip) fail("is not one of hmc5883l, qmc5883l");
+         s.options.chip = *chip;
+       }},
+      {{"gain", "CODE", "1", "gain setting sent in binary frames, 0..255"},
+       [](S& s, V v) {
+         const std::uint64_t code = whole_number(v);
+         if (code > 255) fail("is not a gain code 0..255");
+         s.options.gain_code = static_cast<std::uint8_t>(code);
+       }},
+      {{"rate", "HZ", "75", "frames per second, 0 = as fast as possible"},
+       [](S& s, V v) { s.options.rate_hz = number(v); }},
+      {{"count", "N", "until interrupted", "frames to emit"},
+       [](S& s, V v) { s.options.count = whole_number(v); }},
+      {{"seed", "N", "1", "random seed"}, [](S& s, V v) { s.options.seed = whole_number(v); }},
+      {{"noise", "SIGMA", "3.6", "Gaussian sensor noise, counts"},
+       [](S& s, V v) { s.options.noise_counts = number(v); }},
+      {{"truth", "FILE.json", "the thesis's shape",
+        "{\"field_ut\": F, \"soft_iron\": [[..],[..],[..]], \"hard_iron_ut\": [..]}: the "
+        "field and the distortion the sensor sees"},
+       [](S& s, V v) {
+         if (v.empty()) fail("is not a file name");
+         s.truth_path = v;
+       }},
+      {{"field", "UT", "48, mid-latitude", "the field's strength, uT (over the truth file's)"},
+       [](S& s, V v) { s.field_ut = number(v); }},
+      {{"cap", "DEG", "180 = all", "directions within DEG of the cap's axis"},
+       [](S& s, V v) { s.options.cap_deg = number(v); }},
+      {{"cap-axis", "X:Y:Z", "0:0:1", "axis of the cap"},
+       [](S& s, V v) { set_axis(s.options.cap_axis, v); }},
+      {{"turn", "DEG", "3", "RMS turning speed, degrees per frame"},
+       [](S& s, V v) { s.options.turn_deg_per_frame = number(v); }},
+      {{"stuck", "x|y|z", "", "a failing sensor: that axis reads 17 counts"},
+       [](S& s, V v) {
+         if (v != "x" && v != "y" && v != "z") fail("is not x, y or z");
+         s.options.stuck_axis = v[0] - 'x';
+       }},
+      // The faults: the rows whose value is a probability P (parse_faults reads only these).
+      {{"corrupt", "P", "0", "probability a frame has a corrupted byte"},
+       [](S& s, V v) { s.options.faults.corrupt = probability(v); }},
+      {{"garbage", "P", "0", "probability of a burst of random bytes before a frame"},
+       [](S& s, V v) { s.options.faults.garbage = probability(v); }},
+      {{"drop", "P", "0", "probability a frame is cut short"},
+       [](S& s, V v) { s.options.faults.drop = probability(v); }},
+      {{"overflow", "P", "0", "probability a reading has an axis in overflow"},
+       [](S& s, V v) { s.options.faults.overflow = probability(v); }},
+  };
+  return table;
+}
+
+SimOptions finish(const SimSettings& settings) {
+  SimOptions o = settings.options;
+  if (!settings.truth_path.empty()) o.truth = load_truth_file(settings.truth_path);
+  if (settings.field_ut) o.truth.field_ut = *settings.field_ut;
+  validate(o);
+  return o;
+}
+
+namespace {
+
+bool is_fault_row(const cli::OptionText& row) {
+  return row.value_name == "P";
+}
+
+std::string key_names(bool faults_only) {
+  std::string names;
+  for (const auto& row : sim_option_table()) {
+    if (faults_only && !is_fault_row(row)) continue;
+    names += (names.empty() ? "" : ", ") + std::string(row.name);
+  }
+  return names;
+}
+
+// Applies every key=value of `spec` through the table's rows. `what` opens each message.
+void apply_pairs(std::string_view spec, const char* what, bool faults_only, SimSettings& settings) {
+  for_each_pair(spec, what, [&](std::string_view given_key, std::string_view value) {
+    std::string key(given_key);
+    std::replace(key.begin(), key.end(), '_', '-');  // cap_axis as cap-axis
+    const auto& table = sim_option_table();
+    const auto row = std::find_if(table.begin(), table.end(), [&](const auto& r) {
+      return r.name == key && (!faults_only || is_fault_row(r));
+    });
+    if (row == table.end()) {
+      fail(std::string(what) + ": unknown " + (faults_only ? "fault" : "key") + " '" +
+           std::string(given_key) + "' (known: " + key_names(faults_only) + ")");
+    }
+    try {
+      row->set(settings, std::string(value));
+    } catch (const std::invalid_argument& e) {
+      fail(std::string(what) + ": " + key + " '" + std::string(value) + "' " + e.what());
+    }
+  });
+}
+
+}  // namespace
+
+Faults parse_faults(const std::string& spec) {
+  SimSettings settings;
+  apply_pairs(spec, "faults", /*faults_only=*/true, settings);
+  return settings.options.faults;
+}
+
 SimOptions parse_sim_spec(const std::string& spec_text) {
   std::string_view spec = spec_text;
   if (spec == "sim") spec = {};
   if (spec.substr(0, 4) == "sim:") spec.remove_prefix(4);
-  SimOptions o;
   const char* what = "sim spec";
-  bool field_set = false;
-  for_each_pair(spec, what, [&](std::string_view key, std::string_view value) {
-    try {
-      if (key == "rate") {
-        o.rate_hz = parse_double(key, value);
-      } else if (key == "count") {
-        o.count = parse_uint(key, value);
-      } else if (key == "seed") {
-        o.seed = parse_uint(key, value);
-      } else if (key == "noise") {
-        o.noise_counts = parse_double(key, value);
-      } else if (key == "format") {
-        const auto format = protocol::parse_format(std::string(value));
-        if (!format || *format == protocol::Format::automatic) {
-          fail("bad value '" + std::string(value) + "' for format (binary, ascii or motioncal)");
-        }
-        o.format = *format;
-      } else if (key == "chip") {
-        const auto chip = protocol::parse_chip(std::string(value));
-        if (!chip) fail("bad value '" + std::string(value) + "' for chip (hmc5883l or qmc5883l)");
-        o.chip = *chip;
-      } else if (key == "cap") {
-        o.cap_deg = parse_double(key, value);
-      } else if (key == "cap-axis" || key == "cap_axis") {
-        // X:Y:Z, since ',' separates the spec's keys.
-        std::string_view rest = value;
-        for (int k = 0; k < 3; ++k) {
-          const std::size_t colon = rest.find(':');
-          if ((k < 2) != (colon != std::string_view::npos)) {
-            fail("bad value '" + std::string(value) + "' for cap-axis (X:Y:Z)");
-          }
-          o.cap_axis[k] = parse_double(key, rest.substr(0, colon));
-          rest = colon == std::string_view::npos ? std::string_view() : rest.substr(colon + 1);
-        }
-      } else if (key == "gain") {
-        const std::uint64_t code = parse_uint(key, value);
-        if (code > 255) fail("bad value '" + std::string(value) + "' for gain");
-        o.gain_code = static_cast<std::uint8_t>(code);
-      } else if (key == "turn") {
-        o.turn_deg_per_frame = parse_double(key, value);
-      } else if (key == "stuck") {
-        if (value != "x" && value != "y" && value != "z")
-          fail("bad value '" + std::string(value) + "' for stuck (x, y or z)");
-        o.stuck_axis = value[0] - 'x';
-      } else if (key == "truth") {
-        const double field_ut = o.truth.field_ut;
-        const bool field_given = field_set;
-        o.truth = load_truth_file(std::string(value));
-        if (field_given) o.truth.field_ut = field_ut;  // field= wins whatever the order
-      } else if (key == "field") {
-        o.truth.field_ut = parse_double(key, value);
-        field_set = true;
-      } else if (!set_fault(o.faults, key, value)) {
-        fail("unknown key '" + std::string(key) +
-             "' (known: rate, count, seed, noise, format, chip, gain, cap, cap-axis, turn, "
-             "stuck, corrupt, garbage, drop, overflow, truth, field)");
-      }
-    } catch (const std::invalid_argument& e) {
-      throw std::invalid_argument(std::string(what) + ": " + e.what());
-    }
-  });
+  SimSettings settings;
+  apply_pairs(spec, what, /*faults_only=*/false, settings);
   try {
-    validate(o);
+    return finish(settings);
   } catch (const std::invalid_argument& e) {
     throw std::invalid_argument(std::string(what) + ": " + e.what());
   }
-  return o;
 }
-
 }  // namespace magcal::sim

@@ -20,6 +20,7 @@
 
 #include "magcal/protocol/command.hpp"
 #include "magcal/protocol/decoder.hpp"
+#include "magcal/sim/simulator.hpp"
 #include "process.hpp"
 
 namespace magcal::testing {
@@ -402,6 +403,34 @@ TEST_F(SimProcess, TruthFileAndFieldSetTheModelInMicrotesla) {
   }
 }
 
+TEST_F(SimProcess, TheCommandLineAndTheDaemonsSpecMakeTheSameBytes) {
+  // magcal-sim's options and `magcald --device sim:...` are read through one table: the same
+  // settings in either syntax make the same stream.
+  const std::string spec =
+      "rate=0,count=400,seed=9,cap=40,cap-axis=1:1:0,noise=2,corrupt=0.05,drop=0.02,gain=3,"
+      "turn=5,format=binary";
+  magcal::sim::BridgeSimulator simulator(magcal::sim::parse_sim_spec(spec));
+  std::vector<std::uint8_t> expected;
+  for (int i = 0; i < 400; ++i) simulator.next_frame(expected);
+  const std::string from_spec(expected.begin(), expected.end());
+  const std::vector<std::vector<std::string>> command_lines = {
+      {"--cap-axis", "1,1,0", "--corrupt", "0.05", "--drop", "0.02"},
+      {"--cap-axis=1:1:0", "--faults", "corrupt=0.05,drop=0.02"},
+  };
+  for (const auto& options : command_lines) {
+    SCOPED_TRACE(options[0]);
+    std::vector<std::string> argv = {
+        kSim,           "--rate",  "0", "--count", "400", "--seed", "9", "--cap",
+        "40",           "--noise", "2", "--gain",  "3",   "--turn", "5", "--output",
+        path("out.bin")};
+    argv.insert(argv.end(), options.begin(), options.end());
+    ASSERT_EQ(run(argv), 0);
+    const std::string bytes = read_text(path("out.bin"));
+    EXPECT_EQ(bytes.size(), from_spec.size());
+    EXPECT_TRUE(bytes == from_spec);
+  }
+}
+
 TEST_F(SimProcess, CommandLineErrorsAreExitStatusTwoWithAMessage) {
   const std::vector<std::pair<std::vector<std::string>, const char*>> cases = {
       {{kSim, "--rate", "abc"}, "--rate"},
@@ -410,6 +439,8 @@ TEST_F(SimProcess, CommandLineErrorsAreExitStatusTwoWithAMessage) {
       {{kSim, "--truth", "/nonexistent/truth.json"}, "truth"},
       {{kSim, "--cap", "0"}, "cap"},
       {{kSim, "--field", "0"}, "field"},
+      {{kSim, "--cap-axis", "1,0"}, "--cap-axis"},
+      {{kSim, "--corrupt", "2"}, "--corrupt"},
       {{kSim, "--bogus"}, "--bogus"},
       {{kMagcal, "decode"}, "no input"},
       {{kMagcal, "decode", "--format", "nmea", "x"}, "--format"},

@@ -1,10 +1,15 @@
 // BridgeSimulator and its option parsing, through the real decoders.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <map>
+#include <sstream>
 #include <stdexcept>
+#include <string>
 
 #include "magcal/protocol/decoder.hpp"
+#include "magcal/sim/option_table.hpp"
 #include "magcal/sim/simulator.hpp"
 
 namespace magcal::sim {
@@ -312,6 +317,93 @@ TEST(SimSpec, FaultsList) {
   EXPECT_EQ(f.garbage, 0);
   EXPECT_THROW(parse_faults("noise=1"), std::invalid_argument);
   EXPECT_THROW(parse_faults("drop=-0.1"), std::invalid_argument);
+}
+
+// Every option a SimOptions holds, as text, so two option sets compare field by field.
+std::string describe(const SimOptions& o) {
+  std::ostringstream s;
+  s.precision(17);
+  s << protocol::to_string(o.format) << ' ' << protocol::to_string(o.chip) << ' ' << o.rate_hz
+    << ' ' << (o.count ? std::to_string(*o.count) : "-") << ' ' << o.seed << ' ' << o.noise_counts
+    << ' ' << o.truth.field_ut << ' ' << o.cap_deg << ' ' << o.cap_axis[0] << ':' << o.cap_axis[1]
+    << ':' << o.cap_axis[2] << ' ' << o.faults.corrupt << ' ' << o.faults.garbage << ' '
+    << o.faults.drop << ' ' << o.faults.overflow << ' ' << int{o.gain_code} << ' '
+    << o.turn_deg_per_frame << ' ' << o.stuck_axis;
+  return s.str();
+}
+
+TEST(SimOptionTable, EveryDefaultItShowsIsTheDefault) {
+  // A row's "(default: ...)" is written by hand beside SimOptions' member default: given back
+  // through its own setter, it must leave the options as they were. Rows whose default is a
+  // description ("until interrupted", "the thesis's shape") are refused by the setter or by
+  // finish() (no such truth file).
+  const std::string defaults = describe(SimOptions{});
+  int checked = 0;
+  for (const auto& row : sim_option_table()) {
+    if (row.default_text.empty()) continue;
+    SCOPED_TRACE(std::string(row.name));
+    SimSettings settings;
+    SimOptions given;
+    try {
+      row.set(settings, std::string(row.default_text));
+      given = finish(settings);
+    } catch (const std::invalid_argument&) {
+      continue;
+    }
+    EXPECT_EQ(describe(given), defaults);
+    ++checked;
+  }
+  EXPECT_GE(checked, 11);  // format, chip, gain, rate, seed, noise, cap-axis, turn, 4 faults
+}
+
+TEST(SimOptionTable, TheSpecTakesEveryRowOfTheTable) {
+  // One value per row that differs from the default; each key of the table works in a spec.
+  const std::map<std::string, std::string> values = {{"format", "ascii"},
+                                                     {"chip", "qmc5883l"},
+                                                     {"gain", "0"},
+                                                     {"rate", "10"},
+                                                     {"count", "5"},
+                                                     {"seed", "3"},
+                                                     {"noise", "1"},
+                                                     {"field", "30"},
+                                                     {"cap", "40"},
+                                                     {"cap-axis", "1:0:0"},
+                                                     {"turn", "4"},
+                                                     {"stuck", "y"},
+                                                     {"corrupt", "0.1"},
+                                                     {"garbage", "0.2"},
+                                                     {"drop", "0.3"},
+                                                     {"overflow", "0.4"},
+                                                     {"truth", "/nonexistent/truth.json"}};
+  const std::string defaults = describe(SimOptions{});
+  for (const auto& row : sim_option_table()) {
+    const std::string key(row.name);
+    SCOPED_TRACE(key);
+    ASSERT_EQ(values.count(key), 1u) << "a new row needs a value here";
+    if (key == "truth") {
+      // Read when the spec is finished: the missing file is the error, named.
+      EXPECT_THROW(parse_sim_spec(key + "=" + values.at(key)), std::invalid_argument);
+      continue;
+    }
+    EXPECT_NE(describe(parse_sim_spec(key + "=" + values.at(key))), defaults);
+  }
+}
+
+TEST(SimOptionTable, CapAxisTakesColonsOrCommas) {
+  SimSettings colons, commas;
+  const auto& table = sim_option_table();
+  const auto row =
+      std::find_if(table.begin(), table.end(), [](const auto& r) { return r.name == "cap-axis"; });
+  ASSERT_NE(row, table.end());
+  row->set(colons, "1:-2:0.5");
+  row->set(commas, "1,-2,0.5");
+  EXPECT_EQ(describe(finish(colons)), describe(finish(commas)));
+  EXPECT_EQ(colons.options.cap_axis[1], -2);
+  for (const char* bad : {"1:2", "1,2", "1:2:3:4", "1:x:3", "1,2:3"}) {
+    SCOPED_TRACE(bad);
+    SimSettings s;
+    EXPECT_THROW(row->set(s, bad), std::invalid_argument);
+  }
 }
 
 TEST(BridgeSimulator, RejectsAutomaticFormat) {

@@ -71,8 +71,9 @@ struct SimOptions {
 
 inline constexpr int kStuckCounts = 17;
 
-// Parses "corrupt=P,garbage=P,drop=P,overflow=P" (any subset; magcal-sim --faults).
-// Throws std::invalid_argument on a bad key or a probability outside [0, 1].
+// Parses "corrupt=P,garbage=P,drop=P,overflow=P" (any subset; magcal-sim --faults), through
+// the fault rows of sim_option_table (option_table.hpp). Throws std::invalid_argument on a bad
+// key or a probability outside [0, 1].
 Faults parse_faults(const std::string& spec);
 
 // Parses {"field_ut": F, "soft_iron": [[s00,s01,s02],[s10,s11,s12],[s20,s21,s22]],
@@ -85,11 +86,9 @@ Truth load_truth_file(const std::string& path);  // reads the file, then parse_t
 // constructor calls it).
 void validate(const SimOptions& options);
 
-// Parses the daemon's `--device sim:key=value,...` spec (the keys are magcal-sim's long options:
-// rate, count, seed, noise, format, chip, cap, corrupt, garbage, drop, overflow, truth, field).
-// Also: cap-axis=X:Y:Z, gain=CODE, turn=DEG, stuck=x|y|z, field=UT (Truth::field_ut). "truth=PATH"
-// loads a JSON file (load_truth_file). An empty spec (or "sim") gives the defaults; a leading
-// "sim:" is skipped. Example:
+// Parses the daemon's `--device sim:key=value,...` spec: the keys are the rows of
+// sim_option_table (option_table.hpp), magcal-sim's long options, so `magcal-sim --help` lists
+// them. An empty spec (or "sim") gives the defaults; a leading "sim:" is skipped. Example:
 // "rate=160,noise=2,cap=60,cap-axis=0:0:1,corrupt=0.05,garbage=0.01,format=binary". Throws
 // std::invalid_argument with a clear message on a bad key or value.
 SimOptions parse_sim_spec(const std::string& spec);

@@ -1,0 +1,29 @@
+// The simulator's options, one row each (name, value, default, help, setter). magcal-sim's
+// `--key value` and the daemon's `--device sim:key=value,...` both read them through this
+// table, so the two name, parse and check every option alike.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "magcal/cli/option_table.hpp"
+#include "magcal/sim/simulator.hpp"
+
+namespace magcal::sim {
+
+// What the rows set. The truth file is read by finish(), after every row, so `field` wins over
+// the file's field whatever their order.
+struct SimSettings {
+  SimOptions options;
+  std::string truth_path;
+  std::optional<double> field_ut;
+};
+
+const std::vector<cli::Option<SimSettings>>& sim_option_table();
+
+// The options the settings describe: the truth file read, the field applied, all validated.
+// Throws std::invalid_argument naming the option at fault.
+SimOptions finish(const SimSettings& settings);
+
+}  // namespace magcal::sim
