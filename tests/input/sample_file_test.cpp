@@ -188,6 +188,25 @@ TEST(SampleFile, ReadsADataLineAsTheFirstLineIsRead) {
   EXPECT_GT(fast_candidates, 6000);  // most lines were compared, not skipped as headers
 }
 
+// The one-scan path loads 8 bytes at a time, past a line's end into whatever the buffer held
+// before: a last line without a newline, after a buffer's worth of digits, must still end at
+// its own end. Its leading blanks move its end across the 24 phases of the old lines.
+TEST(SampleFile, ALastLineEndsAtItsEndWhateverTheBufferHeldBefore) {
+  const std::string line = "1111111 1111111 1111111\n";  // 24 bytes, 21 of them digits
+  std::string lines;
+  while (lines.size() < 2 * kMaxLineBytes) lines += line;
+  for (std::size_t blanks = 0; blanks < line.size(); ++blanks) {
+    const std::string text = lines + std::string(blanks, ' ') + "2 3.5 -4";
+    SCOPED_TRACE(std::to_string(blanks) + " leading blanks");
+    for (const bool as_stream : {false, true}) {
+      const SampleFile file = as_stream ? read(text) : read_sample_text(text, SampleFileOptions{});
+      ASSERT_EQ(file.samples.size(), lines.size() / line.size() + 1);
+      EXPECT_EQ(file.samples.back(), Eigen::Vector3d(2, 3.5, -4));
+      EXPECT_EQ(file.samples.front(), Eigen::Vector3d(1111111, 1111111, 1111111));
+    }
+  }
+}
+
 TEST(SampleFile, KeepsTheHeaderNamesAndTheChosenColumns) {
   const SampleFile file = read("# log\nax,ay,az,mx,my,mz\n0,0,1,0.1,0.2,0.3\n", {"mx", "my", "mz"});
   ASSERT_TRUE(file.header.has_value());
