@@ -2,6 +2,7 @@
 // Bytes stream through one fixed buffer (LineStream); each line is parsed where it lies.
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cctype>
 #include <cerrno>
 #include <charconv>
@@ -106,6 +107,112 @@ bool parse_short_decimal(std::string_view text, double& value) {
       static_cast<double>(whole) / kPowersOfTen[static_cast<std::size_t>(fraction_digits)];
   value = negative ? -magnitude : magnitude;
   return true;
+}
+
+// Bytes readable past the end of any line handed to the reader: parse_plain_line loads 8
+// bytes at a time. LineStream's buffer has them.
+constexpr std::size_t kLineSlackBytes = 8;
+
+// A run of decimal digits at p read in one 8-byte step (the SWAR method of D. Lemire, "Number
+// parsing at a gigabyte per second", 2021): no loop whose length varies from number to number,
+// whose mispredicted exits cost more than the arithmetic. Reads p[0..8) (kLineSlackBytes past
+// `end` at most) but takes no byte at or past `end`. length 8 means "8 or more": the caller
+// leaves such a number to the general path.
+struct DigitRun {
+  std::uint64_t value = 0;
+  int length = 0;
+};
+
+// Inlined: a call per number cost 9 % of a 1e6-line fit (perf).
+[[gnu::always_inline]] inline DigitRun digit_run(const char* p, const char* end) {
+  std::uint64_t chunk = 0;
+  std::memcpy(&chunk, p, sizeof chunk);
+  if constexpr (std::endian::native == std::endian::big) chunk = __builtin_bswap64(chunk);
+  // A byte's top bit set here: not '0'..'9' (below '0' wraps, above '9' reaches 0x80). The
+  // digits before the first such byte neither carry nor borrow, so that byte is flagged right.
+  const std::uint64_t non_digit =
+      ((chunk + 0x4646464646464646) | (chunk - 0x3030303030303030)) & 0x8080808080808080;
+  const auto length = static_cast<int>(
+      std::min<std::ptrdiff_t>(non_digit == 0 ? 8 : std::countr_zero(non_digit) / 8, end - p));
+  DigitRun run;
+  run.length = length;
+  if (length == 0 || length == 8) return run;
+  // The digits' values, moved up past (8 - length) zero bytes, read as "000ddddd".
+  std::uint64_t v = (chunk - 0x3030303030303030) << (8 * (8 - length));
+  v = (v * 10) + (v >> 8);  // each 16-bit lane: two digits
+  v = (((v & 0x000000FF000000FF) * (100 + (1000000ULL << 32))) +
+       (((v >> 16) & 0x000000FF000000FF) * (1 + (10000ULL << 32)))) >>
+      32;
+  run.value = v;
+  return run;
+}
+
+// The common data line read in one scan: blanks, then fields that are plain decimals
+// [-]ddd[.ddd] (fewer than 8 digits each side of the point) parsed as they are split (the
+// separate splitter and parser each read every character: 14 % and 11 % of a 1e6-line `magcal
+// fit` in perf). The value is parse_short_decimal's, an exact integer over an exact power of
+// ten. Only the fields up to the last selected column are looked at, as the general path
+// checks no others. Returns false, having changed nothing, on any line it does not fully
+// understand (a comment, a tag, a timestamp, an empty or unusual field, exponents, '+', long
+// numbers): that line goes the general way, so both give the same samples, errors and counts.
+// Needs kLineSlackBytes readable past the line's end.
+bool parse_plain_line(std::string_view line, const std::array<std::size_t, 3>& columns,
+                      Eigen::Vector3d& sample) {
+  static constexpr double kPowersOfTen[] = {1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7};
+  static constexpr std::uint64_t kIntegerPowersOfTen[] = {1,     10,     100,     1000,
+                                                          10000, 100000, 1000000, 10000000};
+  const std::size_t last_column = std::max({columns[0], columns[1], columns[2]});
+  const char* p = line.data();
+  const char* const end = p + line.size();
+  const auto is_digit = [](char c) { return c >= '0' && c <= '9'; };
+  while (p != end && is_blank(*p)) ++p;
+  // Not a comment, a JSON object or a tagged record ("Raw:"), which start otherwise.
+  if (p == end || !(is_digit(*p) || *p == '-')) return false;
+  for (std::size_t field = 0;; ++field) {
+    const bool selected = field == columns[0] || field == columns[1] || field == columns[2];
+    if (selected) {
+      const bool negative = *p == '-';
+      if (negative) ++p;
+      const DigitRun integer = digit_run(p, end);
+      if (integer.length == 0 || integer.length == 8) return false;
+      p += integer.length;
+      std::uint64_t whole = integer.value;
+      int fraction_digits = 0;
+      if (p != end && *p == '.') {
+        ++p;
+        const DigitRun fraction = digit_run(p, end);
+        if (fraction.length == 0 || fraction.length == 8) return false;
+        p += fraction.length;
+        fraction_digits = fraction.length;
+        // At most 7 + 7 digits: below parse_short_decimal's 15, an exact double.
+        whole = whole * kIntegerPowersOfTen[fraction_digits] + fraction.value;
+      }
+      if (p != end && *p != ',' && !is_blank(*p)) return false;
+      const double magnitude =
+          static_cast<double>(whole) / kPowersOfTen[static_cast<std::size_t>(fraction_digits)];
+      const double value = negative ? -magnitude : magnitude;
+      for (std::size_t axis = 0; axis < 3; ++axis) {
+        if (columns[axis] == field) sample[static_cast<Eigen::Index>(axis)] = value;
+      }
+    } else {
+      // An unselected field: any non-empty text, as split_fields takes it, but no ':' (a
+      // serial-monitor timestamp, "12:01:02.345 ->", is dropped before the fields are split).
+      const char* const begin = p;
+      while (p != end && *p != ',' && !is_blank(*p)) {
+        if (*p == ':') return false;
+        ++p;
+      }
+      if (p == begin) return false;
+    }
+    if (field == last_column) return true;
+    // The separator: blanks, at most one comma, blanks; the next field must start after it.
+    while (p != end && is_blank(*p)) ++p;
+    if (p != end && *p == ',') {
+      ++p;
+      while (p != end && is_blank(*p)) ++p;
+    }
+    if (p == end || *p == ',') return false;
+  }
 }
 
 NumberKind parse_number(std::string_view text, double& value) {
@@ -250,6 +357,23 @@ void advise_huge_pages(const void* data, std::size_t bytes) {
   if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
 }
 
+// Faults in the first `bytes` of a buffer about to be filled, in one call: in this VM every
+// first touch of a page traps (perf of a 1e5-line `magcal fit`: 8 % in the stores into the
+// sample vector). The kernel zeroes the same pages either way; only the traps go. Advice only:
+// before Linux 5.14 (no MADV_POPULATE_WRITE) or where it is refused, the pages fault as before.
+void populate(const void* data, std::size_t bytes) {
+#if defined(MADV_POPULATE_WRITE)
+  const auto page = static_cast<std::uintptr_t>(::sysconf(_SC_PAGESIZE));
+  const auto first = reinterpret_cast<std::uintptr_t>(data);
+  const std::uintptr_t begin = (first + page - 1) / page * page;
+  const std::uintptr_t end = (first + bytes) / page * page;
+  if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_POPULATE_WRITE);
+#else
+  (void)data;
+  (void)bytes;
+#endif
+}
+
 // The PJRC MotionCal serial format: "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" (accelerometer 8192 LSB/g,
 // gyroscope 16 LSB/(deg/s), magnetometer 10 LSB/uT); the magnetometer is fields 7-9.
 constexpr std::array<std::size_t, 3> kMotionCalRawColumns{6, 7, 8};
@@ -281,6 +405,13 @@ class SampleFileReader {
 
   void feed(std::string_view line, std::size_t line_number) {
     bytes_fed_ += line.size() + 1;
+    if (columns_known_ && state_ == ReaderState::expecting_data && !json_keys_) {
+      Eigen::Vector3d sample;
+      if (parse_plain_line(line, file_.columns, sample)) {
+        keep(sample);
+        return;
+      }
+    }
     std::string_view trimmed = without_timestamp(trim(line));
     if (trimmed.empty() || trimmed.front() == '#') return;
     if (trimmed.front() == '{') {
@@ -371,6 +502,8 @@ class SampleFileReader {
       const std::size_t per_sample = std::max<std::size_t>(1, bytes_fed_ / kLinesBeforeReserve);
       file_.samples.reserve(expected_bytes_ / per_sample * 9 / 8 + kLinesBeforeReserve);
       advise_huge_pages(file_.samples.data(), file_.samples.capacity() * sizeof(Eigen::Vector3d));
+      // The expected samples without the spare eighth, which a file of even lines leaves unused.
+      populate(file_.samples.data(), expected_bytes_ / per_sample * sizeof(Eigen::Vector3d));
       expected_bytes_ = 0;
     }
   }
@@ -612,7 +745,9 @@ namespace {
 class LineStream {
  public:
   explicit LineStream(SampleFileReader& reader)
-      : reader_(reader), buffer_(new char[kMaxLineBytes]) {}
+      // Zeroed, with kLineSlackBytes after the last byte a line can hold: parse_plain_line
+      // reads there.
+      : reader_(reader), buffer_(new char[kMaxLineBytes + kLineSlackBytes]()) {}
 
   template <typename ReadSome>
   void run(ReadSome&& read_some) {
