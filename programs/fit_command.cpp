@@ -264,19 +264,10 @@ int run(int argc, char** argv) {
 
 int run_fit_command(int argc, char** argv) {
   std::ios::sync_with_stdio(false);  // stdin input: iostream need not share C stdio's buffer
-  try {
-    return run(argc, argv);
-  } catch (const cli::UsageError& error) {
-    cli::print_usage_error(stderr, "magcal fit", kFitUsageLine, error.what());
-    return 2;
-  } catch (const InputError& error) {
-    std::fprintf(stderr, "magcal fit: %s\n", error.what());
-    return 2;
-  } catch (const std::exception& error) {
-    // A bug (e.g. report::NonFiniteValueError): say so rather than print a doubtful result.
-    std::fprintf(stderr, "magcal fit: internal error: %s\n", error.what());
-    return 2;
-  }
+  // Anything else thrown is a bug (e.g. report::NonFiniteValueError): say so rather than print
+  // a doubtful result.
+  return run_reporting_errors("magcal fit", kFitUsageLine,
+                              "internal error: ", [&] { return run(argc, argv); });
 }
 
 }  // namespace magcal::programs

@@ -3,7 +3,12 @@
 // wrong command line is cli::UsageError, printed with the usage line.
 #pragma once
 
+#include <cstdio>
+#include <exception>
 #include <stdexcept>
+#include <string_view>
+
+#include "magcal/cli/option_table.hpp"
 
 namespace magcal::programs {
 
@@ -11,5 +16,27 @@ class InputError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };
+
+// Runs a command's body and turns what it throws into a message on stderr and exit status 2:
+// a UsageError with the usage line, an InputError as "PROGRAM: MESSAGE", any other exception
+// as "PROGRAM: OTHER_PREFIX MESSAGE" (magcal fit and verify call that an internal error).
+template <class Body>
+int run_reporting_errors(std::string_view program, std::string_view usage_line,
+                         std::string_view other_prefix, Body body) {
+  const auto print = [&](std::string_view prefix, const char* message) {
+    std::fprintf(stderr, "%.*s: %.*s%s\n", static_cast<int>(program.size()), program.data(),
+                 static_cast<int>(prefix.size()), prefix.data(), message);
+  };
+  try {
+    return body();
+  } catch (const cli::UsageError& error) {
+    cli::print_usage_error(stderr, program, usage_line, error.what());
+  } catch (const InputError& error) {
+    print("", error.what());
+  } catch (const std::exception& error) {
+    print(other_prefix, error.what());
+  }
+  return 2;
+}
 
 }  // namespace magcal::programs

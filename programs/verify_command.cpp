@@ -159,18 +159,8 @@ int run(int argc, char** argv) {
 }  // namespace
 
 int run_verify_command(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const cli::UsageError& error) {
-    cli::print_usage_error(stderr, "magcal verify", kVerifyUsageLine, error.what());
-    return 2;
-  } catch (const InputError& error) {
-    std::fprintf(stderr, "magcal verify: %s\n", error.what());
-    return 2;
-  } catch (const std::exception& error) {
-    std::fprintf(stderr, "magcal verify: internal error: %s\n", error.what());
-    return 2;
-  }
+  return run_reporting_errors("magcal verify", kVerifyUsageLine,
+                              "internal error: ", [&] { return run(argc, argv); });
 }
 
 }  // namespace magcal::programs

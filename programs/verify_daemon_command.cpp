@@ -107,18 +107,8 @@ int run(int argc, char** argv) {
 }  // namespace
 
 int run_verify_daemon_command(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const cli::UsageError& error) {
-    cli::print_usage_error(stderr, "magcal verify", kUsageLine, error.what());
-    return 2;
-  } catch (const InputError& error) {
-    std::fprintf(stderr, "magcal verify: %s\n", error.what());
-    return 2;
-  } catch (const std::exception& error) {
-    std::fprintf(stderr, "magcal verify: %s\n", error.what());
-    return 2;
-  }
+  // The daemon's refusals (DaemonError) are its answers, not internal errors.
+  return run_reporting_errors("magcal verify", kUsageLine, "", [&] { return run(argc, argv); });
 }
 
 }  // namespace magcal::programs
