@@ -72,6 +72,14 @@ enum class NumberKind {
   not_a_number,  // anything else (including empty)
 };
 
+// 10^f for the f fraction digits of a short decimal (parse_short_decimal, parse_plain_line).
+constexpr double kPowersOfTen[] = {1e0, 1e1, 1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                                   1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
+
+bool is_digit(char c) {
+  return c >= '0' && c <= '9';
+}
+
 // Clinger's fast path (W. D. Clinger, "How to read floating point numbers accurately", PLDI
 // 1990): a plain decimal [-]ddd[.ddd] of at most 15 digits is an integer w < 2^53 over 10^f,
 // f <= 15, both exact doubles, and IEEE division rounds w / 10^f correctly: the double
@@ -79,10 +87,7 @@ enum class NumberKind {
 // 1e6-line `magcal fit`). Anything else (exponents, longer numbers, inf, nan) returns false
 // and goes to from_chars.
 bool parse_short_decimal(std::string_view text, double& value) {
-  static constexpr double kPowersOfTen[] = {1e0, 1e1, 1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
-                                            1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
   constexpr int kMaxDigits = 15;  // 10^15 < 2^53: every such integer is an exact double
-  const auto is_digit = [](char c) { return c >= '0' && c <= '9'; };
   std::size_t i = 0;
   const bool negative = !text.empty() && text.front() == '-';
   if (negative) i = 1;
@@ -158,13 +163,11 @@ struct DigitRun {
 // Needs kLineSlackBytes readable past the line's end.
 bool parse_plain_line(std::string_view line, const std::array<std::size_t, 3>& columns,
                       Eigen::Vector3d& sample) {
-  static constexpr double kPowersOfTen[] = {1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7};
   static constexpr std::uint64_t kIntegerPowersOfTen[] = {1,     10,     100,     1000,
                                                           10000, 100000, 1000000, 10000000};
   const std::size_t last_column = std::max({columns[0], columns[1], columns[2]});
   const char* p = line.data();
   const char* const end = p + line.size();
-  const auto is_digit = [](char c) { return c >= '0' && c <= '9'; };
   while (p != end && is_blank(*p)) ++p;
   // Not a comment, a JSON object or a tagged record ("Raw:"), which start otherwise.
   if (p == end || !(is_digit(*p) || *p == '-')) return false;
