@@ -60,6 +60,7 @@ double parse_number(const std::string& text) {
 
 // What the command line sets: the simulator's options and where its frames go.
 struct SimCommand {
+  magcal::sim::SimSettings sim;  // set by the simulator's rows (sim::sim_option_table) and --faults
   std::string output_path, samples_path;
   bool use_pty = false;
   double linger_s = 10;
@@ -75,7 +76,13 @@ const std::vector<magcal::cli::Option<SimCommand>>& program_options() {
   static const std::vector<magcal::cli::Option<O>> table = {
       {{"faults", "corrupt=P,garbage=P,drop=P,overflow=P", "",
         "the four fault probabilities above in one option"},
-       [](O&, V) {}},  // stored in the simulator's settings (parse_command_line)
+       [](O& o, V v) {
+         try {
+           o.sim.options.faults = magcal::sim::parse_faults(v);
+         } catch (const std::invalid_argument& e) {
+           throw magcal::cli::UsageError(e.what());
+         }
+       }},
       {{"output", "PATH", "stdout", "write to a file or tty (a tty is set raw)"},
        [](O& o, V v) { o.output_path = v; }},
       {{"pty", "", "",
@@ -101,10 +108,9 @@ std::vector<const magcal::cli::OptionText*> all_rows() {
   return rows;
 }
 
-// Applies the command line in its order: a row of the simulator's table to `settings`, one of
-// magcal-sim's own to `command`. Throws cli::UsageError.
-void parse_command_line(int argc, char** argv, magcal::sim::SimSettings& settings,
-                        SimCommand& command) {
+// Applies the command line in its order: a row of the simulator's table to `command.sim`, one
+// of magcal-sim's own to `command`. Throws cli::UsageError.
+void parse_command_line(int argc, char** argv, SimCommand& command) {
   namespace cli = magcal::cli;
   const auto& sim_rows = magcal::sim::sim_option_table();
   const auto& own_rows = program_options();
@@ -113,20 +119,10 @@ void parse_command_line(int argc, char** argv, magcal::sim::SimSettings& setting
   if (!tokens.operands.empty())
     throw cli::UsageError("unexpected argument '" + tokens.operands.front() + "'");
   for (const cli::Given& given : tokens.given) {
-    if (given.row < sim_rows.size()) {
-      cli::apply(sim_rows[given.row], given.value, settings);
-      continue;
-    }
-    const cli::Option<SimCommand>& row = own_rows[given.row - sim_rows.size()];
-    if (row.name == "faults") {
-      try {
-        settings.options.faults = magcal::sim::parse_faults(given.value);
-      } catch (const std::invalid_argument& e) {
-        throw cli::UsageError(e.what());
-      }
-    } else {
-      cli::apply(row, given.value, command);
-    }
+    if (given.row < sim_rows.size())
+      cli::apply(sim_rows[given.row], given.value, command.sim);
+    else
+      cli::apply(own_rows[given.row - sim_rows.size()], given.value, command);
   }
 }
 
@@ -216,9 +212,8 @@ timespec add_seconds(timespec t, double seconds) {
 int main(int argc, char** argv) {
   using namespace magcal;
   SimCommand given;  // the command line
-  sim::SimSettings settings;
   try {
-    parse_command_line(argc, argv, settings, given);
+    parse_command_line(argc, argv, given);
   } catch (const cli::UsageError& error) {
     usage_error(error.what());
   }
@@ -239,7 +234,7 @@ int main(int argc, char** argv) {
 
   std::unique_ptr<sim::BridgeSimulator> simulator;
   try {
-    simulator = std::make_unique<sim::BridgeSimulator>(sim::finish(settings));
+    simulator = std::make_unique<sim::BridgeSimulator>(sim::finish(given.sim));
   } catch (const std::invalid_argument& e) {
     usage_error(e.what());
   }
