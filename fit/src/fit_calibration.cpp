@@ -853,4 +853,15 @@ FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const Fi
   return outcome;
 }
 
+// For now a source's samples are gathered into memory and fitted there.
+FitOutcome fit_calibration(const SamplePasses& samples, const FitOptions& options) {
+  if (const auto* held = samples.in_memory()) return fit_calibration(*held, options);
+  std::vector<Eigen::Vector3d> gathered;
+  gathered.reserve(samples.size());
+  for_each_sample(samples, [&](std::size_t, const Eigen::Vector3d& m) { gathered.push_back(m); });
+  FitOutcome outcome = fit_calibration(gathered, options);
+  if (outcome.result) outcome.result->inlier.clear();
+  return outcome;
+}
+
 }  // namespace magcal::fit

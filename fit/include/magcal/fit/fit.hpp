@@ -13,6 +13,7 @@
 
 #include <Eigen/Core>
 
+#include "magcal/fit/sample_passes.hpp"
 #include "magcal/units.hpp"
 
 namespace magcal::fit {
@@ -143,6 +144,10 @@ struct FitOutcome {
 // Never returns NaN or Inf in a result. Refusal codes: TOO_FEW_SAMPLES, NON_FINITE_INPUT,
 // DEGENERATE_GEOMETRY, NOT_AN_ELLIPSOID, NUMERICAL_FAILURE. Samples needed: min_samples(model).
 FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const FitOptions& options);
+// The same over samples read again for each pass (sample_passes.hpp): the same result to the
+// bit, except that result.inlier is empty when samples.in_memory() is null (it would be a bit
+// per sample). Lets through what samples.pass() throws.
+FitOutcome fit_calibration(const SamplePasses& samples, const FitOptions& options);
 
 // An earlier full calibration kept for a quick re-check: its K is held and only b and the
 // field scale are fitted (an autopilot's in-flight offset learning does the same), so a small
