@@ -8,7 +8,7 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   clang clang-format libclang-rt-14-dev
   socat curl procps python3
-  gcc-avr avr-libc binutils-avr arduino-core-avr libsimavr-dev
+  gcc-avr avr-libc binutils-avr arduino-core-avr libsimavr-dev libelf-dev
   zlib1g-dev
   debootstrap debhelper help2man ccache
 )
