@@ -4,6 +4,7 @@ add_library(magcal_fit STATIC
   src/codes.cpp
   src/fit_calibration.cpp
   src/fit_prior.cpp
+  src/inliers.cpp
   src/scratch_buffer.cpp
   src/sphere_coverage.cpp
   src/verdict.cpp

@@ -5,9 +5,12 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <optional>
 #include <span>
 #include <string>
+#include <tuple>
 #include <utility>
+#include <vector>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
@@ -22,6 +25,8 @@
 namespace magcal::fit {
 namespace {
 
+using detail::k_from_a;
+using detail::mean_radius;
 using detail::MomentSums;
 
 // Fewest samples per model: about 2.5x the parameter count (offset 4, diagonal 6, full 9), so
@@ -118,89 +123,77 @@ Solved solve_moments(const MomentSums& moments, Model model, const Scaling& scal
   return out;
 }
 
-// Geometric mean semi-axis of (m - b)^T A (m - b) = 1.
-double mean_radius(const Eigen::Matrix3d& A) {
-  return std::pow(A.determinant(), -1.0 / 6.0);
-}
-
-// K with K^T K = A * target^2, in the requested form; nullopt if A is not positive definite.
-std::optional<Eigen::Matrix3d> k_from_a(const Eigen::Matrix3d& A, Form form, double target) {
-  if (form == Form::upper) {
-    Eigen::LLT<Eigen::Matrix3d> llt(A);
-    if (llt.info() != Eigen::Success) return std::nullopt;
-    Eigen::Matrix3d K = llt.matrixU();
-    return K * target;
-  }
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver(A);
-  if (solver.info() != Eigen::Success || !(solver.eigenvalues()(0) > 0)) return std::nullopt;
-  const Eigen::Matrix3d V = solver.eigenvectors();
-  const Eigen::Matrix3d K =
-      V * solver.eigenvalues().cwiseSqrt().asDiagonal() * V.transpose() * target;
-  return K;
-}
-
-// The residuals' histogram for kth_smallest: counts of the bit patterns' top 16 bits
-// (exponent and 4 mantissa bits: 1/16 of an octave per bucket), filled in the same pass.
+// The residuals' histogram: counts of the bit patterns' top 16 bits (exponent and 4 mantissa
+// bits: 1/16 of an octave per bucket), filled in the pass that measures them. Residuals are
+// never negative or NaN (ResidualOf), so their patterns order like their values.
 struct ResidualHistogram {
   static constexpr int kShift = 48;
-  static constexpr std::uint64_t kNanFloor = 0x7FF0000000000001;  // smallest NaN above +inf
   std::vector<std::uint32_t> count;
-  bool ordered = true;  // no NaN: the patterns order like the values
 
-  void clear() {
-    count.assign(std::size_t{1} << (64 - kShift), 0);
-    ordered = true;
-  }
-  void add(double v) {
-    const auto bits = std::bit_cast<std::uint64_t>(v);
-    ordered = ordered && bits < kNanFloor;
-    ++count[bits >> kShift];
-  }
+  void clear() { count.assign(std::size_t{1} << (64 - kShift), 0); }
+  void add(double v) { ++count[std::bit_cast<std::uint64_t>(v) >> kShift]; }
 };
 
-// Approximate geometric distance (input units) of each sample from the ellipsoid, as its
-// magnitude: |g - 1| / |grad g| with g(m) = |L (m - b)|, L^T L = A. Isotropic sensor noise of
-// sigma gives distances of standard deviation sigma in every direction, however strong the soft
-// iron.
-void absolute_residuals(const std::vector<Eigen::Vector3d>& samples, const InputEllipsoid& e,
-                        std::span<double> magnitudes, ResidualHistogram& histogram) {
-  const Eigen::Matrix3d L =
-      k_from_a(e.A, Form::symmetric, 1.0).value_or(Eigen::Matrix3d::Identity());
-  const Eigen::Matrix3d LtL = L.transpose() * L;
-  const double radius = mean_radius(e.A);
-  histogram.clear();
-  for (std::size_t i = 0; i < samples.size(); ++i) {
-    const Eigen::Vector3d d = samples[i] - e.b;
-    const double g = (L * d).norm();
-    // |grad g| = |L^T L d| / g, so (g - 1) / |grad g| = (g - 1) g / |L^T L d|.
-    const double gradient_times_g = (LtL * d).norm();
-    magnitudes[i] =
-        std::abs((g > 1e-12 && gradient_times_g > 0) ? (g - 1) * g / gradient_times_g : -radius);
-    histogram.add(magnitudes[i]);
-  }
+// The bucket of `count` holding the k-th smallest (0-based) of the values counted, and how many
+// values lie in the buckets before it.
+std::pair<std::size_t, std::size_t> bucket_of_kth(const std::vector<std::uint32_t>& count,
+                                                  std::size_t k) {
+  std::size_t bucket = 0;
+  std::size_t below = 0;
+  while (below + count[bucket] <= k) below += count[bucket++];
+  return {bucket, below};
 }
 
 // The k-th smallest (0-based) of `values`: the value std::nth_element puts at k, found without
-// copying or reordering them all. Non-negative doubles order like their bit patterns, so the
-// histogram of the patterns (made with the values) finds the bucket holding it, and only that
-// bucket is copied to `work` and selected. A NaN has no place in that order: then it is
-// nth_element over a copy of all, as before.
+// copying or reordering them all. The histogram of the patterns (made with the values) finds
+// the bucket holding it, and only that bucket is copied to `work` and selected.
 double kth_smallest(std::span<const double> values, const ResidualHistogram& histogram,
                     std::size_t k, std::vector<double>& work) {
   constexpr int kShift = ResidualHistogram::kShift;
-  const std::vector<std::uint32_t>& count = histogram.count;
-  if (!histogram.ordered) {
-    work.assign(values.begin(), values.end());
-    std::nth_element(work.begin(), work.begin() + static_cast<std::ptrdiff_t>(k), work.end());
-    return work[k];
-  }
-  std::size_t bucket = 0;
-  std::size_t below = 0;  // values in the buckets before `bucket`
-  while (below + count[bucket] <= k) below += count[bucket++];
+  const auto [bucket, below] = bucket_of_kth(histogram.count, k);
   work.clear();
   for (double v : values) {
     if ((std::bit_cast<std::uint64_t>(v) >> kShift) == bucket) work.push_back(v);
   }
+  const auto at = work.begin() + static_cast<std::ptrdiff_t>(k - below);
+  std::nth_element(work.begin(), at, work.end());
+  return *at;
+}
+
+// The same k-th smallest of residual(m) over samples read again: one more 16-bit digit of its
+// pattern per pass (a radix select, most significant digit first), counted among the values
+// that share the digits found so far, until the bucket is small enough to collect and select
+// (kCollect values: memory stays flat) or all 64 bits are known.
+double kth_smallest_in_passes(const SamplePasses& samples, const detail::ResidualOf& residual,
+                              const ResidualHistogram& histogram, std::size_t k) {
+  constexpr std::size_t kCollect = std::size_t{1} << 14;
+  constexpr int kDigit = 16;
+  auto [digit, below] = bucket_of_kth(histogram.count, k);
+  int shift = ResidualHistogram::kShift;  // the bits from `shift` up are known
+  std::uint64_t known = std::uint64_t{digit} << shift;
+  std::size_t in_bucket = histogram.count[digit];
+  std::vector<std::uint32_t> count;
+  while (in_bucket > kCollect && shift > 0) {
+    count.assign(std::size_t{1} << kDigit, 0);
+    const int above = shift;
+    shift -= kDigit;
+    for_each_sample(samples, [&](std::size_t, const Eigen::Vector3d& m) {
+      const auto bits = std::bit_cast<std::uint64_t>(residual(m));
+      if ((bits >> above) == (known >> above)) ++count[(bits >> shift) & 0xFFFF];
+    });
+    std::size_t before = 0;
+    std::tie(digit, before) = bucket_of_kth(count, k - below);
+    below += before;
+    known |= std::uint64_t{digit} << shift;
+    in_bucket = count[digit];
+  }
+  if (shift == 0) return std::bit_cast<double>(known);
+  std::vector<double> work;
+  work.reserve(in_bucket);
+  for_each_sample(samples, [&](std::size_t, const Eigen::Vector3d& m) {
+    const double r = residual(m);
+    if ((std::bit_cast<std::uint64_t>(r) >> shift) == (known >> shift)) work.push_back(r);
+  });
   const auto at = work.begin() + static_cast<std::ptrdiff_t>(k - below);
   std::nth_element(work.begin(), at, work.end());
   return *at;
@@ -224,6 +217,24 @@ std::size_t group_begin(std::size_t g, std::size_t count, std::size_t groups) {
   return groups <= 1 ? (g == 0 ? 0 : count) : (g * count + groups - 1) / groups;
 }
 
+// Walks the groups along a pass: the group of each index, in increasing order, without a
+// division per sample.
+class GroupWalk {
+ public:
+  GroupWalk(std::size_t count, std::size_t groups)
+      : count_(count), groups_(groups), end_(group_begin(1, count, groups)) {}
+  std::size_t group_at(std::size_t i) {
+    while (i >= end_ && group_ + 1 < groups_) end_ = group_begin(++group_ + 1, count_, groups_);
+    return group_;
+  }
+
+ private:
+  std::size_t count_;
+  std::size_t groups_;
+  std::size_t group_ = 0;
+  std::size_t end_;
+};
+
 MomentSums total_of(const std::vector<MomentSums>& groups) {
   MomentSums total;
   for (const auto& g : groups) total += g;
@@ -232,40 +243,35 @@ MomentSums total_of(const std::vector<MomentSums>& groups) {
 
 // The sum of the samples: the mean's pass, which also shows whether any sample is NaN or Inf
 // (either makes the sum so).
-Eigen::Vector3d sum_of(const std::vector<Eigen::Vector3d>& samples) {
+Eigen::Vector3d sum_of(const SamplePasses& samples) {
   Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-  for (const auto& m : samples) sum += m;
+  for_each_sample(samples, [&sum](std::size_t, const Eigen::Vector3d& m) { sum += m; });
   return sum;
 }
 
+// The 0-based index of the first sample that is not finite, if any.
+std::optional<std::size_t> first_non_finite(const SamplePasses& samples) {
+  std::optional<std::size_t> first;
+  for_each_sample(samples, [&first](std::size_t i, const Eigen::Vector3d& m) {
+    if (!first && !m.allFinite()) first = i;
+  });
+  return first;
+}
+
 // The scaling of samples whose sum_of is `sum`.
-Scaling scaling_of(const std::vector<Eigen::Vector3d>& samples, const Eigen::Vector3d& total) {
+Scaling scaling_of(const SamplePasses& samples, const Eigen::Vector3d& total) {
   Scaling s;
   s.center = total;
   s.center /= static_cast<double>(samples.size());
   double sum = 0;
-  for (const auto& m : samples) sum += (m - s.center).squaredNorm();
+  for_each_sample(
+      samples, [&](std::size_t, const Eigen::Vector3d& m) { sum += (m - s.center).squaredNorm(); });
   s.scale = std::sqrt(sum / static_cast<double>(samples.size()));
   return s;
 }
 
-Scaling initial_scaling(const std::vector<Eigen::Vector3d>& samples) {
+Scaling initial_scaling(const SamplePasses& samples) {
   return scaling_of(samples, sum_of(samples));
-}
-
-std::size_t count_true(const std::vector<bool>& mask) {
-  return static_cast<std::size_t>(std::count(mask.begin(), mask.end(), true));
-}
-
-// next[i] = values[i] <= limit; returns how many are set (one pass, not two).
-std::size_t select_at_most(std::span<const double> values, double limit, std::vector<bool>& next) {
-  std::size_t kept = 0;
-  for (std::size_t i = 0; i < values.size(); ++i) {
-    const bool in = values[i] <= limit;
-    next[i] = in;
-    kept += in ? 1 : 0;
-  }
-  return kept;
 }
 
 // The scaled coordinates and the per-group moment sums of all samples: where every model's
@@ -276,60 +282,142 @@ struct StartingMoments {
   std::vector<MomentSums> groups;
 };
 
-StartingMoments starting_moments(const std::vector<Eigen::Vector3d>& samples,
-                                 const Scaling& scaling) {
+// The starting moment sums of `samples` in the coordinates of `scaling` (each group's samples
+// added in their order), with the scatter matrix of those coordinates when `covariance` is not
+// null: the input check's last pass is the fit's first.
+StartingMoments starting_moments(const SamplePasses& samples, const Scaling& scaling,
+                                 Eigen::Matrix3d* covariance = nullptr) {
   StartingMoments start;
   start.scaling = scaling;
   const std::size_t n = samples.size();
-  const std::size_t groups = std::min(kJackknifeGroups, n);
-  start.groups.resize(groups);
-  for (std::size_t g = 0; g < groups; ++g) {
-    const std::size_t end = group_begin(g + 1, n, groups);
-    for (std::size_t i = group_begin(g, n, groups); i < end; ++i) {
-      start.groups[g].add((samples[i] - start.scaling.center) / start.scaling.scale);
-    }
-  }
+  start.groups.resize(std::min(kJackknifeGroups, n));
+  GroupWalk walk(n, start.groups.size());
+  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+    const Eigen::Vector3d x = (m - scaling.center) / scaling.scale;
+    if (covariance != nullptr) *covariance += x * x.transpose();
+    start.groups[walk.group_at(i)].add(x);
+  });
   return start;
 }
 
-// Per-group moment sums of the selected samples in fixed scaled coordinates. Changing the
-// selection adds or removes single samples, so an outlier iteration costs O(changed samples).
-class GroupedMoments {
+// The outlier rounds' state: the per-group moment sums of the selected samples in fixed scaled
+// coordinates, the selection, and each sample's residual under the latest ellipsoid measured.
+// Changing the selection adds or removes single samples, so a round costs O(changed samples)
+// in moment updates. Samples in memory keep their residuals and the selection as a mask;
+// samples read again keep neither: a residual is computed again in each pass that needs it, and
+// the selection is the rule that made it (Inliers), so memory stays flat and every number is
+// the same.
+class OutlierRounds {
  public:
-  GroupedMoments(const std::vector<Eigen::Vector3d>& samples, const StartingMoments& start)
+  OutlierRounds(const SamplePasses& samples, const StartingMoments& start)
       : samples_(samples),
+        held_(samples.in_memory()),
         scaling_(start.scaling),
         sums_(start.groups),
-        selected_(samples.size(), true) {}
-
-  void select(const std::vector<bool>& next) {
-    for (std::size_t i = 0; i < samples_.size(); ++i) {
-      if (next[i] != selected_[i]) sums_[group(i)].add(scaled(i), next[i] ? 1.0 : -1.0);
+        selected_count_(samples.size()),
+        residual_(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero()) {
+    if (held_ != nullptr) {
+      residuals_.emplace(held_->size());
+      mask_.assign(held_->size(), true);
+      next_.assign(held_->size(), false);
     }
-    selected_ = next;
   }
 
-  const std::vector<bool>& selected() const { return selected_; }
+  // Measures every sample's residual under `e`, for kth() and propose().
+  void measure(const InputEllipsoid& e) {
+    residual_ = detail::ResidualOf(e.A, e.b);
+    histogram_.clear();
+    if (held_ != nullptr) {
+      const std::span<double> values = residuals_->values();
+      for (std::size_t i = 0; i < held_->size(); ++i) {
+        values[i] = residual_((*held_)[i]);
+        histogram_.add(values[i]);
+      }
+      return;
+    }
+    for_each_sample(
+        samples_, [this](std::size_t, const Eigen::Vector3d& m) { histogram_.add(residual_(m)); });
+  }
+
+  // The k-th smallest (0-based) residual measured.
+  double kth(std::size_t k) {
+    if (held_ != nullptr) return kth_smallest(residuals_->values(), histogram_, k, work_);
+    return kth_smallest_in_passes(samples_, residual_, histogram_, k);
+  }
+
+  // The selection of the samples with residual <= limit, made beside the current one.
+  struct Proposal {
+    std::vector<MomentSums> groups;
+    std::size_t kept = 0;
+    std::size_t changed = 0;
+    double limit = 0;
+  };
+
+  Proposal propose(double limit) {
+    Proposal p{sums_, 0, 0, limit};
+    const std::size_t n = samples_.size();
+    const std::size_t groups = sums_.size();
+    const auto take = [&](std::size_t i, const Eigen::Vector3d& m, bool was, bool in) {
+      p.kept += in ? 1 : 0;
+      if (in == was) return;
+      ++p.changed;
+      p.groups[group_of(i, n, groups)].add((m - scaling_.center) / scaling_.scale, in ? 1.0 : -1.0);
+    };
+    if (held_ != nullptr) {
+      const std::span<const double> values = residuals_->values();
+      for (std::size_t i = 0; i < n; ++i) {
+        const bool in = values[i] <= limit;
+        next_[i] = in;
+        take(i, (*held_)[i], mask_[i], in);
+      }
+    } else {
+      for_each_sample(samples_, [&](std::size_t i, const Eigen::Vector3d& m) {
+        take(i, m, selection_.contains(i, m), residual_(m) <= limit);
+      });
+    }
+    return p;
+  }
+
+  // Makes a proposal, the latest one, the selection.
+  void accept(Proposal&& p) {
+    sums_ = std::move(p.groups);
+    selected_count_ = p.kept;
+    if (held_ != nullptr) {
+      mask_.swap(next_);
+    } else {
+      selection_ = detail::Inliers::within(residual_, p.limit);
+    }
+  }
+
   const std::vector<MomentSums>& groups() const { return sums_; }
   MomentSums total() const { return total_of(sums_); }
-  const Scaling& scaling() const { return scaling_; }
+  std::size_t selected_count() const { return selected_count_; }
+  detail::Inliers selection() const {
+    return held_ != nullptr ? detail::Inliers::of_mask(mask_) : selection_;
+  }
 
  private:
-  Eigen::Vector3d scaled(std::size_t i) const {
-    return (samples_[i] - scaling_.center) / scaling_.scale;
-  }
-  std::size_t group(std::size_t i) const { return group_of(i, samples_.size(), sums_.size()); }
-
-  const std::vector<Eigen::Vector3d>& samples_;
+  const SamplePasses& samples_;
+  const std::vector<Eigen::Vector3d>* held_;
   Scaling scaling_;
   std::vector<MomentSums> sums_;
-  std::vector<bool> selected_;
+  std::size_t selected_count_;
+  detail::ResidualOf residual_;  // of the latest ellipsoid measured
+  ResidualHistogram histogram_;
+  // Samples in memory: their residuals, the selection and the proposal's.
+  std::optional<detail::ScratchBuffer> residuals_;
+  std::vector<bool> mask_;
+  std::vector<bool> next_;
+  std::vector<double> work_;
+  // Samples read again: the selection's rule.
+  detail::Inliers selection_ = detail::Inliers::all();
 };
 
 struct RobustFit {
   InputEllipsoid ellipsoid;
   std::vector<MomentSums> groups;  // moment sums of the inliers per jackknife group
-  std::vector<bool> inlier;
+  detail::Inliers inliers;
+  std::size_t inlier_count = 0;
   Scaling scaling;
 };
 
@@ -340,70 +428,57 @@ struct RobustOutcome {
 
 // Fit, then repeatedly: residuals of all samples, drop those beyond kOutlierThreshold robust
 // sigmas, refit on the rest, until the set is stable.
-RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model model,
-                         const FitOptions& options, const StartingMoments& start) {
+RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOptions& options,
+                         const StartingMoments& start) {
   RobustOutcome out;
   const Scaling& scaling = start.scaling;
-  GroupedMoments moments(samples, start);
-  Solved first = solve_moments(moments.total(), model, scaling, std::nullopt);
-  const auto finish = [&](const InputEllipsoid& e) {
-    out.fit = RobustFit{e, moments.groups(), moments.selected(), scaling};
-    return out;
-  };
+  Solved first = solve_moments(total_of(start.groups), model, scaling, std::nullopt);
   if (!options.reject_outliers) {
     if (!first.ellipsoid) {
       out.refusal = first.refusal;
       return out;
     }
-    return finish(*first.ellipsoid);
+    out.fit =
+        RobustFit{*first.ellipsoid, start.groups, detail::Inliers::all(), samples.size(), scaling};
+    return out;
   }
   std::optional<InputEllipsoid> current = first.ellipsoid;
   bool current_is_model = current.has_value();
   if (!current && model != Model::offset) {
     // Gross outliers can spoil the quadric; a sphere is a sturdier starting point.
-    current = solve_moments(moments.total(), Model::offset, scaling, std::nullopt).ellipsoid;
+    current = solve_moments(total_of(start.groups), Model::offset, scaling, std::nullopt).ellipsoid;
   }
   if (!current) {
     out.refusal = first.refusal;
     return out;
   }
   const std::size_t minimum = min_samples(model);
-  detail::ScratchBuffer residuals(samples.size());
-  const std::span<double> magnitudes = residuals.values();
-  ResidualHistogram histogram;
-  std::vector<double> work;
-  std::vector<bool> next(samples.size(), false);
-  // The fit that belongs to the selection held in `moments`.
+  const std::size_t n = samples.size();
+  OutlierRounds rounds(samples, start);
+  // The fit that belongs to the selection held in `rounds`.
   std::optional<InputEllipsoid> fitted = current_is_model ? current : std::nullopt;
   for (int iteration = 0; iteration < kMaxOutlierIterations; ++iteration) {
-    absolute_residuals(samples, *current, magnitudes, histogram);
-    std::size_t kept = 0;
+    rounds.measure(*current);
+    double limit = 0;
     if (iteration == 0) {
-      const auto keep =
-          static_cast<std::size_t>(kFirstPassKeep * static_cast<double>(magnitudes.size()));
-      const double cut =
-          kth_smallest(magnitudes, histogram, std::max<std::size_t>(keep, 1) - 1, work);
-      kept = select_at_most(magnitudes, cut, next);
+      const auto keep = static_cast<std::size_t>(kFirstPassKeep * static_cast<double>(n));
+      limit = rounds.kth(std::max<std::size_t>(keep, 1) - 1);
     } else {
       // Scale floor: exact (noise-free) data must not lose samples to rounding.
       const double floor = 1e-9 * mean_radius(current->A);
-      const double median = kth_smallest(magnitudes, histogram, magnitudes.size() / 2, work);
-      const double sigma = std::max(kMadToSigma * median, floor);
-      kept = select_at_most(magnitudes, kOutlierThreshold * sigma, next);
+      const double sigma = std::max(kMadToSigma * rounds.kth(n / 2), floor);
+      limit = kOutlierThreshold * sigma;
     }
-    if (kept < minimum) break;
-    if (iteration > 0 && next == moments.selected() && fitted) break;
-    const std::vector<bool> previous = moments.selected();
-    moments.select(next);
-    Solved refit = solve_moments(moments.total(), model, scaling, std::nullopt);
+    OutlierRounds::Proposal next = rounds.propose(limit);
+    if (next.kept < minimum) break;
+    if (iteration > 0 && next.changed == 0 && fitted) break;
+    Solved refit = solve_moments(total_of(next.groups), model, scaling, std::nullopt);
     if (!refit.ellipsoid) {
-      if (fitted) {
-        moments.select(previous);  // keep the last good selection and its fit
-        break;
-      }
+      if (fitted) break;  // keep the last good selection and its fit
       out.refusal = refit.refusal;
       return out;
     }
+    rounds.accept(std::move(next));
     current = refit.ellipsoid;
     fitted = refit.ellipsoid;
   }
@@ -411,7 +486,9 @@ RobustOutcome robust_fit(const std::vector<Eigen::Vector3d>& samples, Model mode
     out.refusal = first.refusal;
     return out;
   }
-  return finish(*fitted);
+  out.fit =
+      RobustFit{*fitted, rounds.groups(), rounds.selection(), rounds.selected_count(), scaling};
+  return out;
 }
 
 using Candidate = detail::ModelFit;
@@ -490,6 +567,27 @@ std::optional<Spread> jackknife(const RobustFit& fit, const InputEllipsoid& e, M
 
 namespace detail {
 
+// Geometric mean semi-axis of (m - b)^T A (m - b) = 1.
+double mean_radius(const Eigen::Matrix3d& A) {
+  return std::pow(A.determinant(), -1.0 / 6.0);
+}
+
+// K with K^T K = A * target^2, in the requested form; nullopt if A is not positive definite.
+std::optional<Eigen::Matrix3d> k_from_a(const Eigen::Matrix3d& A, Form form, double target) {
+  if (form == Form::upper) {
+    Eigen::LLT<Eigen::Matrix3d> llt(A);
+    if (llt.info() != Eigen::Success) return std::nullopt;
+    Eigen::Matrix3d K = llt.matrixU();
+    return K * target;
+  }
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver(A);
+  if (solver.info() != Eigen::Success || !(solver.eigenvalues()(0) > 0)) return std::nullopt;
+  const Eigen::Matrix3d V = solver.eigenvectors();
+  const Eigen::Matrix3d K =
+      V * solver.eigenvalues().cwiseSqrt().asDiagonal() * V.transpose() * target;
+  return K;
+}
+
 bool result_is_finite(const FitResult& r) {
   return r.K.allFinite() && r.b.allFinite() && r.K_stddev.allFinite() && r.b_stddev.allFinite() &&
          std::isfinite(r.field_radius) && std::isfinite(r.field_radius_stddev) &&
@@ -514,8 +612,8 @@ void shape_of(FitResult& r) {
 // Step: verification sphere fit of the calibrated inliers, the same of the raw inliers,
 // coverage, and the thinness of the calibrated samples (a ring or a narrow band leaves one
 // axis unseen). Returns the planarity, nullopt when the sphere fit fails.
-std::optional<double> verify(const std::vector<Eigen::Vector3d>& samples, FitResult& r) {
-  auto spheres = detail::verification_spheres(samples, &r.inlier, r.K, r.b);
+std::optional<double> verify(const SamplePasses& samples, const Inliers& selected, FitResult& r) {
+  auto spheres = detail::verification_spheres(samples, selected, r.K, r.b);
   if (!spheres) return std::nullopt;
   r.verification = spheres->calibrated.sphere;
   r.uncalibrated = spheres->raw.sphere;
@@ -526,6 +624,10 @@ std::optional<double> verify(const std::vector<Eigen::Vector3d>& samples, FitRes
           .cwiseMax(0.0)
           .cwiseSqrt();
   return spread(2) > 0 ? spread(0) / spread(2) : 0;
+}
+
+std::optional<double> verify(const std::vector<Eigen::Vector3d>& samples, FitResult& r) {
+  return verify(SampleVector(samples), Inliers::of_mask(r.inlier), r);
 }
 
 // Step: what the verdict rules look at, from a verified result.
@@ -561,8 +663,8 @@ CandidateOutcome refused(RefusalCode code, std::string message) {
 }
 
 // Fits one model: robust estimate, jackknife, verification, verdict.
-CandidateOutcome fit_model(const std::vector<Eigen::Vector3d>& samples, Model model,
-                           const FitOptions& options, const StartingMoments& start) {
+CandidateOutcome fit_model(const SamplePasses& samples, Model model, const FitOptions& options,
+                           const StartingMoments& start) {
   RobustOutcome robust = robust_fit(samples, model, options, start);
   if (!robust.fit) return refused(robust.refusal.code, robust.refusal.message);
   const double target = options.field.value_or(1.0);
@@ -585,9 +687,10 @@ CandidateOutcome fit_model(const std::vector<Eigen::Vector3d>& samples, Model mo
   r.field_radius = mean_radius(e.A);
   r.target_field = target;
   r.noise_sigma = e.noise_sigma;
-  r.inlier = robust.fit->inlier;
+  r.inlier = robust.fit->inliers.mask();
+  if (r.inlier.empty() && samples.in_memory() != nullptr) r.inlier.assign(samples.size(), true);
   r.samples_total = samples.size();
-  r.samples_used = count_true(r.inlier);
+  r.samples_used = robust.fit->inlier_count;
   r.outliers = samples.size() - r.samples_used;
 
   const std::optional<Spread> spread = jackknife(*robust.fit, e, model, options.form, target);
@@ -607,7 +710,7 @@ CandidateOutcome fit_model(const std::vector<Eigen::Vector3d>& samples, Model mo
     replicate_failures = static_cast<int>(robust.fit->groups.size());
   }
   shape_of(r);
-  const std::optional<double> planarity = verify(samples, r);
+  const std::optional<double> planarity = verify(samples, robust.fit->inliers, r);
   if (!planarity) {
     return refused(RefusalCode::numerical_failure, "the verification sphere fit failed");
   }
@@ -678,8 +781,8 @@ namespace {
 
 // check_input, also handing out the scaling and the starting moments it computed along the
 // way (its passes over the samples are the fit's first three) when `start` is not null.
-std::optional<FitRefusal> check_input_scaled(const std::vector<Eigen::Vector3d>& samples,
-                                             Model model, StartingMoments* start) {
+std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model model,
+                                             StartingMoments* start) {
   const std::size_t needed = min_samples(model);
   if (samples.size() < needed) {
     return FitRefusal{RefusalCode::too_few_samples,
@@ -688,36 +791,21 @@ std::optional<FitRefusal> check_input_scaled(const std::vector<Eigen::Vector3d>&
   }
   const Eigen::Vector3d total = sum_of(samples);
   if (!total.allFinite()) {
-    for (std::size_t i = 0; i < samples.size(); ++i) {
-      if (!samples[i].allFinite()) {
-        return FitRefusal{
-            RefusalCode::non_finite_input,
-            "sample " + std::to_string(i + 1) + " is not a finite number (NaN or Inf)"};
-      }
+    if (const auto i = first_non_finite(samples)) {
+      return FitRefusal{RefusalCode::non_finite_input, "sample " + std::to_string(*i + 1) +
+                                                           " is not a finite number (NaN or Inf)"};
     }
   }
   const Scaling s = scaling_of(samples, total);
-  // The covariance's scaled x is the moment sums' x whenever the scale is usable, so both
-  // come from one pass (group by group, each in sample order, as starting_moments adds them).
-  const bool with_moments = start != nullptr && s.scale > 0;
-  const std::size_t n = samples.size();
-  const std::size_t groups = std::min(kJackknifeGroups, n);
-  if (start != nullptr) {
-    start->scaling = s;
-    start->groups.assign(with_moments ? groups : 0, MomentSums{});
-  }
-  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
-  for (std::size_t g = 0; g < groups; ++g) {
-    const std::size_t end = group_begin(g + 1, n, groups);
-    for (std::size_t i = group_begin(g, n, groups); i < end; ++i) {
-      const Eigen::Vector3d x = (samples[i] - s.center) / (s.scale > 0 ? s.scale : 1.0);
-      covariance += x * x.transpose();
-      if (with_moments) start->groups[g].add(x);
-    }
-  }
-  if (!(s.scale > 0) || !std::isfinite(s.scale) || !covariance.allFinite()) {
+  if (!(s.scale > 0) || !std::isfinite(s.scale)) {
     return FitRefusal{RefusalCode::degenerate_geometry, "all samples are the same point"};
   }
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  StartingMoments moments = starting_moments(samples, s, &covariance);
+  if (!covariance.allFinite()) {
+    return FitRefusal{RefusalCode::degenerate_geometry, "all samples are the same point"};
+  }
+  if (start != nullptr) *start = std::move(moments);
   const Eigen::Vector3d spread = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(covariance)
                                      .eigenvalues()
                                      .cwiseMax(0.0)
@@ -737,12 +825,13 @@ std::optional<FitRefusal> check_input_scaled(const std::vector<Eigen::Vector3d>&
 
 std::optional<FitRefusal> detail::check_input(const std::vector<Eigen::Vector3d>& samples,
                                               Model model) {
-  return check_input_scaled(samples, model, nullptr);
+  return check_input_scaled(SampleVector(samples), model, nullptr);
 }
 
-std::optional<detail::ModelFit> detail::fit_single_model(
-    const std::vector<Eigen::Vector3d>& samples, Model model, const FitOptions& options,
-    FitRefusal& refusal) {
+std::optional<detail::ModelFit> detail::fit_single_model(const std::vector<Eigen::Vector3d>& held,
+                                                         Model model, const FitOptions& options,
+                                                         FitRefusal& refusal) {
+  const SampleVector samples(held);
   CandidateOutcome fitted =
       fit_model(samples, model, options, starting_moments(samples, initial_scaling(samples)));
   if (!fitted.candidate) refusal = fitted.refusal;
@@ -763,6 +852,10 @@ std::size_t min_samples(Model model) {
 }
 
 FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const FitOptions& options) {
+  return fit_calibration(SampleVector(samples), options);
+}
+
+FitOutcome fit_calibration(const SamplePasses& samples, const FitOptions& options) {
   FitOutcome outcome;
   if (options.field && !(*options.field > 0 && std::isfinite(*options.field))) {
     outcome.refusal =
@@ -850,17 +943,6 @@ FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const Fi
          std::string("fitted the ") + to_string(result.model) + " model (" + why + ")"});
   }
   outcome.result = std::move(result);
-  return outcome;
-}
-
-// For now a source's samples are gathered into memory and fitted there.
-FitOutcome fit_calibration(const SamplePasses& samples, const FitOptions& options) {
-  if (const auto* held = samples.in_memory()) return fit_calibration(*held, options);
-  std::vector<Eigen::Vector3d> gathered;
-  gathered.reserve(samples.size());
-  for_each_sample(samples, [&](std::size_t, const Eigen::Vector3d& m) { gathered.push_back(m); });
-  FitOutcome outcome = fit_calibration(gathered, options);
-  if (outcome.result) outcome.result->inlier.clear();
   return outcome;
 }
 

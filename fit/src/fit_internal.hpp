@@ -6,7 +6,9 @@
 
 #include <Eigen/Core>
 
+#include "inliers.hpp"
 #include "magcal/fit/fit.hpp"
+#include "magcal/fit/sample_passes.hpp"
 #include "verdict.hpp"
 
 namespace magcal::fit::detail {
@@ -26,10 +28,18 @@ std::optional<ModelFit> fit_single_model(const std::vector<Eigen::Vector3d>& sam
 // field_radius are set.
 void shape_of(FitResult& r);
 
-// verification, uncalibrated and coverage of r's inliers under r.K, r.b; returns the
+// verification, uncalibrated and coverage of the selected samples under r.K, r.b; returns the
 // planarity (thinnest / widest spread of the calibrated samples), nullopt when the sphere fit
 // fails.
+std::optional<double> verify(const SamplePasses& samples, const Inliers& selected, FitResult& r);
+// The same for the samples of r.inlier.
 std::optional<double> verify(const std::vector<Eigen::Vector3d>& samples, FitResult& r);
+
+// Geometric mean semi-axis of (m - b)^T A (m - b) = 1.
+double mean_radius(const Eigen::Matrix3d& A);
+
+// K with K^T K = A * target^2, in the requested form; nullopt if A is not positive definite.
+std::optional<Eigen::Matrix3d> k_from_a(const Eigen::Matrix3d& A, Form form, double target);
 
 VerdictFacts facts_of(const FitResult& r, double planarity, int replicate_failures,
                       FitOptions::Units units);

@@ -54,18 +54,20 @@ std::optional<FitRefusal> check_prior(const Prior& prior) {
 // Linear least-squares sphere centre of L m over the inliers, mapped back to input units:
 // the quantity whose sensitivity to the prior's K is taken (the same estimator on both sides of
 // a difference, so only the K perturbation shows).
-std::optional<Eigen::Vector3d> centre_under(const std::vector<Eigen::Vector3d>& samples,
-                                            const std::vector<bool>& inlier,
+std::optional<Eigen::Vector3d> centre_under(const SamplePasses& samples,
+                                            const detail::Inliers& inlier,
                                             const Eigen::Matrix3d& L) {
-  const auto sphere = detail::fit_sphere_of(samples, &inlier, L, Eigen::Vector3d::Zero());
+  const auto sphere = detail::fit_sphere_of(samples, inlier, L, Eigen::Vector3d::Zero());
   if (!sphere) return std::nullopt;
   return L.inverse() * sphere->sphere.center;
 }
 
 // Stddev of b caused by the prior's K stddev: b's change when each independent entry of K moves
 // by its stddev, added in quadrature (entries taken as independent).
-Eigen::Vector3d prior_b_stddev(const std::vector<Eigen::Vector3d>& samples,
-                               const std::vector<bool>& inlier, const Prior& prior) {
+Eigen::Vector3d prior_b_stddev(const std::vector<Eigen::Vector3d>& held,
+                               const std::vector<bool>& mask, const Prior& prior) {
+  const SampleVector samples(held);
+  const detail::Inliers inlier = detail::Inliers::of_mask(mask);
   const Eigen::Matrix3d L = prior.K / prior.target_field;
   const auto base = centre_under(samples, inlier, L);
   Eigen::Vector3d variance = Eigen::Vector3d::Zero();

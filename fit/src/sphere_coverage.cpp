@@ -14,6 +14,7 @@
 
 namespace magcal::fit {
 
+using detail::Inliers;
 using detail::SphereWithSpread;
 
 namespace {
@@ -171,52 +172,39 @@ class SpherePasses {
   double distance_sq_sum_ = 0;
 };
 
-// Which samples a pass takes: those with selected[i], or all when there is no selection.
-class Selection {
- public:
-  explicit Selection(const std::vector<bool>* selected)
-      : all_(selected == nullptr), mask_(selected != nullptr ? *selected : none()) {}
-  bool operator()(std::size_t i) const { return all_ || mask_[i]; }
-
- private:
-  static const std::vector<bool>& none() {
-    static const std::vector<bool> empty;
-    return empty;
-  }
-  bool all_;
-  const std::vector<bool>& mask_;
-};
-
-// Runs the three passes of every fit in `fits` over the selected samples (all when selected is
-// null), counting the coverage of the first fit's mapped samples when `coverage` is not null.
-// False when a selected sample is not finite or any fit fails.
-bool run_sphere_passes(const std::vector<Eigen::Vector3d>& samples,
-                       const std::vector<bool>* selected, std::span<SpherePasses> fits,
-                       CoverageCount* coverage) {
-  const Selection chosen(selected);
-  for (std::size_t i = 0; i < samples.size(); ++i) {
-    if (!chosen(i)) continue;
-    if (!samples[i].allFinite()) return false;
+// Runs the three passes of every fit in `fits` over the selected samples, counting the coverage
+// of the first fit's mapped samples when `coverage` is not null. False when a selected sample is
+// not finite or any fit fails.
+bool run_sphere_passes(const SamplePasses& samples, const Inliers& selected,
+                       std::span<SpherePasses> fits, CoverageCount* coverage) {
+  bool finite = true;
+  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+    if (!finite || !selected.contains(i, m)) return;
+    if (!m.allFinite()) {
+      finite = false;
+      return;
+    }
     for (std::size_t f = 0; f < fits.size(); ++f) {
-      const Eigen::Vector3d p = fits[f].map(samples[i]);
+      const Eigen::Vector3d p = fits[f].map(m);
       fits[f].add_mapped(p);
       if (f == 0 && coverage != nullptr) coverage->add(p);
     }
-  }
+  });
+  if (!finite) return false;
   for (SpherePasses& fit : fits) {
     if (!fit.end_first_pass()) return false;
   }
-  for (std::size_t i = 0; i < samples.size(); ++i) {
-    if (!chosen(i)) continue;
-    for (SpherePasses& fit : fits) fit.add_centred(samples[i]);
-  }
+  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+    if (!selected.contains(i, m)) return;
+    for (SpherePasses& fit : fits) fit.add_centred(m);
+  });
   for (SpherePasses& fit : fits) {
     if (!fit.end_second_pass()) return false;
   }
-  for (std::size_t i = 0; i < samples.size(); ++i) {
-    if (!chosen(i)) continue;
-    for (SpherePasses& fit : fits) fit.add_distance(samples[i]);
-  }
+  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+    if (!selected.contains(i, m)) return;
+    for (SpherePasses& fit : fits) fit.add_distance(m);
+  });
   return true;
 }
 
@@ -224,16 +212,15 @@ bool run_sphere_passes(const std::vector<Eigen::Vector3d>& samples,
 
 namespace detail {
 
-std::optional<SphereWithSpread> fit_sphere_of(const std::vector<Eigen::Vector3d>& samples,
-                                              const std::vector<bool>* selected,
+std::optional<SphereWithSpread> fit_sphere_of(const SamplePasses& samples, const Inliers& selected,
                                               const Eigen::Matrix3d& K, const Eigen::Vector3d& b) {
   std::array<SpherePasses, 1> fit{SpherePasses(K, b)};
   if (!run_sphere_passes(samples, selected, fit, nullptr)) return std::nullopt;
   return fit[0].result();
 }
 
-std::optional<VerificationSpheres> verification_spheres(const std::vector<Eigen::Vector3d>& samples,
-                                                        const std::vector<bool>* selected,
+std::optional<VerificationSpheres> verification_spheres(const SamplePasses& samples,
+                                                        const Inliers& selected,
                                                         const Eigen::Matrix3d& K,
                                                         const Eigen::Vector3d& b) {
   std::array<SpherePasses, 2> fits{SpherePasses(K, b), SpherePasses::raw()};
@@ -245,22 +232,20 @@ std::optional<VerificationSpheres> verification_spheres(const std::vector<Eigen:
   return VerificationSpheres{*calibrated, *raw, coverage.result()};
 }
 
-Coverage coverage_of(const std::vector<Eigen::Vector3d>& samples, const std::vector<bool>* selected,
+Coverage coverage_of(const SamplePasses& samples, const Inliers& selected,
                      const Eigen::Vector3d& center, const Eigen::Matrix3d& K) {
   CoverageCount coverage;
-  const Selection chosen(selected);
-  for (std::size_t i = 0; i < samples.size(); ++i) {
-    if (!chosen(i)) continue;
-    coverage.add(K * (samples[i] - center));
-  }
+  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+    if (selected.contains(i, m)) coverage.add(K * (m - center));
+  });
   return coverage.result();
 }
 
 }  // namespace detail
 
 std::optional<SphereFit> fit_sphere(const std::vector<Eigen::Vector3d>& samples) {
-  const auto fit =
-      detail::fit_sphere_of(samples, nullptr, Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero());
+  const auto fit = detail::fit_sphere_of(SampleVector(samples), detail::Inliers::all(),
+                                         Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero());
   if (!fit) return std::nullopt;
   return fit->sphere;
 }
@@ -278,7 +263,7 @@ int coverage_region(const Eigen::Vector3d& sample, const Eigen::Matrix3d& K,
 
 Coverage compute_coverage(const std::vector<Eigen::Vector3d>& samples,
                           const Eigen::Vector3d& center, const Eigen::Matrix3d& K) {
-  return detail::coverage_of(samples, nullptr, center, K);
+  return detail::coverage_of(SampleVector(samples), detail::Inliers::all(), center, K);
 }
 
 // One table per enum; the first spelling of a value is the printed one (enum_names.hpp).

@@ -6,7 +6,9 @@
 
 #include <Eigen/Core>
 
+#include "inliers.hpp"
 #include "magcal/fit/fit.hpp"
+#include "magcal/fit/sample_passes.hpp"
 
 namespace magcal::fit::detail {
 
@@ -15,9 +17,8 @@ struct SphereWithSpread {
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();  // of the mapped points, about their mean
 };
 
-// Sphere fit of p_i = K (m_i - b) over the samples with selected[i] (all when selected is null).
-std::optional<SphereWithSpread> fit_sphere_of(const std::vector<Eigen::Vector3d>& samples,
-                                              const std::vector<bool>* selected,
+// Sphere fit of p_i = K (m_i - b) over the selected samples.
+std::optional<SphereWithSpread> fit_sphere_of(const SamplePasses& samples, const Inliers& selected,
                                               const Eigen::Matrix3d& K, const Eigen::Vector3d& b);
 
 // A fit's verification: sphere fits of the selected samples calibrated (K (m - b)) and raw, and
@@ -29,13 +30,13 @@ struct VerificationSpheres {
 };
 
 // nullopt when either sphere fit fails (fit_sphere_of).
-std::optional<VerificationSpheres> verification_spheres(const std::vector<Eigen::Vector3d>& samples,
-                                                        const std::vector<bool>* selected,
+std::optional<VerificationSpheres> verification_spheres(const SamplePasses& samples,
+                                                        const Inliers& selected,
                                                         const Eigen::Matrix3d& K,
                                                         const Eigen::Vector3d& b);
 
 // compute_coverage over the selected samples.
-Coverage coverage_of(const std::vector<Eigen::Vector3d>& samples, const std::vector<bool>* selected,
+Coverage coverage_of(const SamplePasses& samples, const Inliers& selected,
                      const Eigen::Vector3d& center, const Eigen::Matrix3d& K);
 
 }  // namespace magcal::fit::detail

@@ -7,6 +7,7 @@ add_executable(fit_test
   fit_recovery_test.cpp
   fit_refusal_test.cpp
   fit_captures_test.cpp
+  fit_passes_test.cpp
   fit_prior_test.cpp)
 target_link_libraries(fit_test PRIVATE magcal_fit GTest::gtest_main magcal_warnings)
 target_compile_definitions(fit_test PRIVATE MAGCAL_TESTDATA_DIR="${MAGCAL_TESTDATA_DIR}")

@@ -1,0 +1,76 @@
+// Which samples a pass over them takes. Internal to magcal_fit.
+//
+// Samples in memory are selected by a mask, a bit per sample. Samples read again for each pass
+// (sample_passes.hpp) have no place to keep one: they are selected by the rule that made it,
+// a residual under one ellipsoid within a limit, tested again as each sample comes by. Both
+// select the same samples, since the test computes the same numbers the same way.
+#pragma once
+
+#include <cmath>
+#include <cstddef>
+#include <limits>
+#include <vector>
+
+#include <Eigen/Core>
+
+namespace magcal::fit::detail {
+
+// The approximate geometric distance (input units) of a sample from the ellipsoid
+// (m - b)^T A (m - b) = 1, as a magnitude: |g - 1| / |grad g| with g(m) = |L (m - b)|,
+// L^T L = A. Isotropic sensor noise of sigma gives distances of standard deviation sigma in
+// every direction, however strong the soft iron. +inf where it cannot be measured (a sample so
+// far out that the arithmetic overflows), so that residuals always order like numbers.
+class ResidualOf {
+ public:
+  ResidualOf(const Eigen::Matrix3d& A, const Eigen::Vector3d& b);
+
+  double operator()(const Eigen::Vector3d& m) const {
+    const Eigen::Vector3d d = m - b_;
+    const double g = (L_ * d).norm();
+    // |grad g| = |L^T L d| / g, so (g - 1) / |grad g| = (g - 1) g / |L^T L d|.
+    const double gradient_times_g = (LtL_ * d).norm();
+    const double r =
+        std::abs((g > 1e-12 && gradient_times_g > 0) ? (g - 1) * g / gradient_times_g : -radius_);
+    return std::isnan(r) ? std::numeric_limits<double>::infinity() : r;
+  }
+
+ private:
+  Eigen::Matrix3d L_;
+  Eigen::Matrix3d LtL_;
+  Eigen::Vector3d b_;
+  double radius_;  // geometric mean semi-axis: the residual of a sample at the centre
+};
+
+class Inliers {
+ public:
+  static Inliers all() { return Inliers(); }
+  static Inliers of_mask(std::vector<bool> mask);
+  // The samples m with residual(m) <= limit.
+  static Inliers within(const ResidualOf& residual, double limit);
+
+  bool contains(std::size_t i, const Eigen::Vector3d& m) const {
+    switch (kind_) {
+      case Kind::all:
+        return true;
+      case Kind::mask:
+        return mask_[i];
+      case Kind::within:
+        return residual_(m) <= limit_;
+    }
+    return false;
+  }
+
+  // The mask, empty unless made from one.
+  const std::vector<bool>& mask() const { return mask_; }
+
+ private:
+  enum class Kind { all, mask, within };
+  Inliers() : residual_(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero()) {}
+
+  Kind kind_ = Kind::all;
+  std::vector<bool> mask_;
+  ResidualOf residual_;
+  double limit_ = 0;
+};
+
+}  // namespace magcal::fit::detail
