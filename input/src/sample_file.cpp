@@ -389,7 +389,10 @@ enum class ReaderState {
 
 class SampleFileReader {
  public:
-  explicit SampleFileReader(const SampleFileOptions& options) : options_(options) {
+  // With a sink, the samples go to it a chunk at a time instead of into file_.samples.
+  explicit SampleFileReader(const SampleFileOptions& options, const SampleChunkSink* sink = nullptr)
+      : options_(options), sink_(sink) {
+    if (sink_ != nullptr) chunk_.reserve(kScanChunkSamples);
     if (!options_.columns.empty() && options_.columns.size() != 3) {
       throw SampleFileError(0, "--columns needs exactly three columns, got " +
                                    std::to_string(options_.columns.size()));
@@ -491,6 +494,11 @@ class SampleFileReader {
     if (needs_header_ && !file_.header && !json_keys_) {  // JSON lines name their keys
       throw SampleFileError(0, "--columns names columns but the file has no header line");
     }
+    if (sink_ == nullptr) {
+      file_.sample_count = file_.samples.size();
+    } else if (!chunk_.empty()) {
+      hand_on_chunk();
+    }
     return std::move(file_);
   }
 
@@ -499,6 +507,11 @@ class SampleFileReader {
   static constexpr std::size_t kLinesBeforeReserve = 64;
 
   void keep(const Eigen::Vector3d& sample) {
+    if (sink_ != nullptr) {
+      chunk_.push_back(sample);
+      if (chunk_.size() == kScanChunkSamples) hand_on_chunk();
+      return;
+    }
     file_.samples.push_back(sample);
     if (expected_bytes_ > 0 && file_.samples.size() == kLinesBeforeReserve) {
       // Bytes per sample so far, with an eighth to spare for a file whose lines grow longer.
@@ -509,6 +522,13 @@ class SampleFileReader {
       populate(file_.samples.data(), expected_bytes_ / per_sample * sizeof(Eigen::Vector3d));
       expected_bytes_ = 0;
     }
+  }
+
+  // The chunk to the sink, then emptied (its capacity stays: one buffer for the whole scan).
+  void hand_on_chunk() {
+    file_.sample_count += chunk_.size();
+    (*sink_)(std::span<const Eigen::Vector3d>(chunk_));
+    chunk_.clear();
   }
 
   void resolve_indices() {
@@ -727,14 +747,16 @@ class SampleFileReader {
   }
 
   const SampleFileOptions& options_;
+  const SampleChunkSink* sink_;         // null: the samples are kept in file_.samples
+  std::vector<Eigen::Vector3d> chunk_;  // with a sink: samples not yet handed on
   SampleFile file_;
   ReaderState state_ = ReaderState::expecting_first_line;
   bool needs_header_ = false;   // some column is given by name
   bool columns_known_ = false;  // file_.columns holds the columns to read
   std::vector<std::string_view> fields_;
-  std::optional<std::array<JsonPath, 3>> json_keys_;
+  std::optional<std::array<JsonPath, 3>> json_keys_;  // chosen on the first JSON object
   std::size_t expected_bytes_ = 0;  // the input's size, until the samples are reserved for it
-  std::size_t bytes_fed_ = 0;  // bytes of the lines fed so far  // chosen on the first JSON object
+  std::size_t bytes_fed_ = 0;       // bytes of the lines fed so far
 };
 
 }  // namespace
@@ -848,16 +870,42 @@ bool ends_with(const std::string& text, std::string_view suffix) {
          std::string_view(text).substr(text.size() - suffix.size()) == suffix;
 }
 
-SampleFile read_plain(const std::string& path, const SampleFileOptions& options) {
+// The descriptor's fstat, for the reserve and for the identity of what was read.
+struct stat stat_of(int fd, const std::string& path) {
+  struct stat info {};
+  if (::fstat(fd, &info) != 0) {
+    throw SampleFileError(0, "cannot read '" + path + "': " + std::strerror(errno));
+  }
+  return info;
+}
+
+FileIdentity identity_of(const struct stat& info) {
+  FileIdentity identity;
+  identity.device = static_cast<std::uint64_t>(info.st_dev);
+  identity.inode = static_cast<std::uint64_t>(info.st_ino);
+  identity.size_bytes = static_cast<std::uint64_t>(info.st_size);
+  identity.mtime_ns = static_cast<std::int64_t>(info.st_mtim.tv_sec) * 1'000'000'000 +
+                      static_cast<std::int64_t>(info.st_mtim.tv_nsec);
+  return identity;
+}
+
+int open_or_throw(const std::string& path) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) throw SampleFileError(0, "cannot open '" + path + "': " + std::strerror(errno));
+  return fd;
+}
+
+// Both readers of a path keep the samples (sink null) or hand them to the sink.
+SampleScan read_plain(const std::string& path, const SampleFileOptions& options,
+                      const SampleChunkSink* sink) {
+  const int fd = open_or_throw(path);
   struct Closer {
     int fd;
     ~Closer() { ::close(fd); }
   } closer{fd};
-  struct stat info {};
-  SampleFileReader reader(options);
-  if (::fstat(fd, &info) == 0 && S_ISREG(info.st_mode) && info.st_size > 0) {
+  const struct stat info = stat_of(fd, path);
+  SampleFileReader reader(options, sink);
+  if (S_ISREG(info.st_mode) && info.st_size > 0) {
     reader.expect_bytes(static_cast<std::size_t>(info.st_size));
   }
   LineStream lines(reader);
@@ -870,14 +918,22 @@ SampleFile read_plain(const std::string& path, const SampleFileOptions& options)
       }
     }
   });
-  return reader.finish();
+  SampleFile file = reader.finish();
+  return {std::move(file), identity_of(info), identity_of(stat_of(fd, path))};
 }
 
-SampleFile read_gzip(const std::string& path, const SampleFileOptions& options) {
-  const std::unique_ptr<gzFile_s, int (*)(gzFile)> file(gzopen(path.c_str(), "rb"), &gzclose);
-  if (!file) throw SampleFileError(0, "cannot open '" + path + "': " + std::strerror(errno));
+SampleScan read_gzip(const std::string& path, const SampleFileOptions& options,
+                     const SampleChunkSink* sink) {
+  // Opened here rather than by gzopen, for the descriptor's fstat.
+  const int fd = open_or_throw(path);
+  const std::unique_ptr<gzFile_s, int (*)(gzFile)> file(gzdopen(fd, "rb"), &gzclose);
+  if (!file) {
+    ::close(fd);
+    throw SampleFileError(0, "cannot open '" + path + "': out of memory for gzip");
+  }
+  const struct stat info = stat_of(fd, path);
   gzbuffer(file.get(), 1 << 17);
-  SampleFileReader reader(options);
+  SampleFileReader reader(options, sink);
   LineStream lines(reader);
   lines.run([&](char* into, std::size_t room) {
     const int got = gzread(file.get(), into, static_cast<unsigned>(room));
@@ -889,14 +945,25 @@ SampleFile read_gzip(const std::string& path, const SampleFileOptions& options) 
     }
     return static_cast<std::size_t>(got);
   });
-  return reader.finish();
+  SampleFile samples = reader.finish();
+  return {std::move(samples), identity_of(info), identity_of(stat_of(fd, path))};
+}
+
+SampleScan read_path(const std::string& path, const SampleFileOptions& options,
+                     const SampleChunkSink* sink) {
+  if (ends_with(path, ".gz")) return read_gzip(path, options, sink);
+  return read_plain(path, options, sink);
 }
 
 }  // namespace
 
 SampleFile read_sample_path(const std::string& path, const SampleFileOptions& options) {
-  if (ends_with(path, ".gz")) return read_gzip(path, options);
-  return read_plain(path, options);
+  return read_path(path, options, nullptr).file;
+}
+
+SampleScan scan_sample_path(const std::string& path, const SampleFileOptions& options,
+                            const SampleChunkSink& sink) {
+  return read_path(path, options, &sink);
 }
 
 bool is_magnetometer_name(std::string_view name, int axis) {

@@ -5,8 +5,11 @@
 
 #include <array>
 #include <cstddef>
+#include <cstdint>
+#include <functional>
 #include <istream>
 #include <optional>
+#include <span>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -24,7 +27,8 @@ struct SampleFileOptions {
 };
 
 struct SampleFile {
-  std::vector<Eigen::Vector3d> samples;
+  std::vector<Eigen::Vector3d> samples;  // empty after a scan (scan_sample_path)
+  std::size_t sample_count = 0;          // samples read: samples.size(), or a scan's count
   std::size_t skipped_lines = 0;
   // Lines before the header with fewer than three numbers (a logger's "Fs,50.00"), and tagged
   // serial-monitor records other than "Raw:" (MotionCal's "Uni:", "Cal1:"): read past, counted.
@@ -79,6 +83,37 @@ SampleFile read_sample_text(std::string_view text, const SampleFileOptions& opti
 // Reads the file at `path` (gzip-compressed when the name ends in ".gz"); throws
 // SampleFileError (line 0) when it cannot be opened, read or decompressed.
 SampleFile read_sample_path(const std::string& path, const SampleFileOptions& options);
+
+// What fstat says of a file being read. The same file, unchanged, gives the same on every read.
+struct FileIdentity {
+  std::uint64_t device = 0;
+  std::uint64_t inode = 0;
+  std::uint64_t size_bytes = 0;
+  std::int64_t mtime_ns = 0;  // last modification, nanoseconds since the epoch
+  bool operator==(const FileIdentity&) const = default;
+};
+
+// Receives the samples of a scan: consecutive runs of at most kScanChunkSamples, in file order.
+using SampleChunkSink = std::function<void(std::span<const Eigen::Vector3d>)>;
+
+// A scan's result: the file's counts, warnings and columns (no samples), and the file's identity
+// when it was opened and once its last byte was read.
+struct SampleScan {
+  SampleFile file;
+  FileIdentity opened;
+  FileIdentity finished;
+};
+
+// Reads the file at `path` exactly as read_sample_path does (the same rules, errors, counts and
+// warnings; gzip by ".gz") but keeps no samples: they go to `sink` through one buffer of
+// kScanChunkSamples, and file.sample_count counts them. So memory does not grow with the file,
+// and a caller can read a file once per pass over its samples. Lets through what `sink` throws.
+SampleScan scan_sample_path(const std::string& path, const SampleFileOptions& options,
+                            const SampleChunkSink& sink);
+
+// Samples a scan hands on at a time: enough that a call per chunk costs nothing beside the
+// parsing, few enough (96 KiB) to stay in cache.
+inline constexpr std::size_t kScanChunkSamples = 4096;
 
 // The reader's one buffer, and so the longest line it takes (bytes, newline excluded): far
 // beyond any sample line, small enough to stay in cache.
