@@ -11,10 +11,16 @@ include(GNUInstallDirs)
 set(MAGCAL_CLIENT_DIR "${CMAKE_INSTALL_FULL_LIBEXECDIR}/magcal")
 file(RELATIVE_PATH MAGCAL_CLIENT_FROM_BINDIR "${CMAKE_INSTALL_FULL_BINDIR}" "${MAGCAL_CLIENT_DIR}")
 
+# FileSamples (`magcal fit --low-memory`) is a library of its own so that its test can link it.
+add_library(magcal_file_samples STATIC file_samples.cpp)
+target_include_directories(magcal_file_samples PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(magcal_file_samples PUBLIC magcal_input magcal_fit magcal_cli
+  PRIVATE magcal_warnings)
+
 add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp verify_command.cpp
   accept_option.cpp client_exec.cpp)
 target_link_libraries(magcal PRIVATE magcal_report magcal_input magcal_fit magcal_protocol
-  magcal_warnings)
+  magcal_file_samples magcal_warnings)
 target_link_libraries(magcal PRIVATE magcal_cli)
 target_link_libraries(magcal PRIVATE magcal_version)
 target_compile_definitions(magcal PRIVATE MAGCAL_CLIENT_FROM_BINDIR="${MAGCAL_CLIENT_FROM_BINDIR}")

@@ -18,6 +18,13 @@ target_compile_definitions(fit_command_test PRIVATE
 add_dependencies(fit_command_test magcal)
 gtest_discover_tests(fit_command_test)
 
+# FileSamples (programs/file_samples.hpp) against files changed under it.
+find_package(ZLIB REQUIRED)  # writes the gzip files it reads
+add_executable(file_samples_test file_samples_test.cpp)
+target_link_libraries(file_samples_test
+  PRIVATE magcal_file_samples GTest::gtest_main ZLIB::ZLIB magcal_warnings)
+gtest_discover_tests(file_samples_test)
+
 # The autopilot exports applied the way ArduPilot's and PX4's sources apply them, to raw
 # simulator frames decoded by the real decoder.
 add_executable(autopilot_pipeline_test autopilot_pipeline_test.cpp)

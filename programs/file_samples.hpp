@@ -1,0 +1,37 @@
+// A sample file as the fit's source of passes (`magcal fit --low-memory`): read again for every
+// pass instead of held, so memory stays flat however long the file. The price is the reading:
+// the fit takes a few dozen passes.
+#pragma once
+
+#include <cstddef>
+#include <string>
+
+#include "magcal/fit/sample_passes.hpp"
+#include "magcal/input/sample_file.hpp"
+
+namespace magcal::programs {
+
+class FileSamples final : public fit::SamplePasses {
+ public:
+  // Reads the file once, for what a command reports of it before fitting: its errors (thrown as
+  // input::SampleFileError, as read_sample_path throws them), warnings, counts and sample count.
+  FileSamples(std::string path, input::SampleFileOptions options);
+
+  // The first read's counts, warnings, header and columns; `samples` is empty.
+  const input::SampleFile& file() const { return first_.file; }
+
+  std::size_t size() const override { return first_.file.sample_count; }
+  // Reads the file again and hands its samples on. Throws InputError ("PATH changed while it
+  // was being fitted") when it is not the file first read: another file at the path, another
+  // size or modification time, another sample count, or a read that now fails.
+  void pass(Visitor& visitor) const override;
+
+ private:
+  [[noreturn]] void changed(const std::string& how) const;
+
+  std::string path_;
+  input::SampleFileOptions options_;
+  input::SampleScan first_;
+};
+
+}  // namespace magcal::programs
