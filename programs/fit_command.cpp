@@ -18,6 +18,7 @@
 
 #include "accept_option.hpp"
 #include "commands.hpp"
+#include "file_samples.hpp"
 #include "input_error.hpp"
 #include "magcal/cli/option_table.hpp"
 #include "magcal/fit/fit.hpp"
@@ -50,8 +51,9 @@ struct FitCommandOptions {
   report::ExportFormat format = report::ExportFormat::json;
   report::ExportOptions export_options;
   std::optional<report::AcceptanceLimits> accept;
-  std::string input;  // path, or "-" for stdin
-  std::string prior;  // path of an earlier result JSON, empty for none
+  std::string input;        // path, or "-" for stdin
+  std::string prior;        // path of an earlier result JSON, empty for none
+  bool low_memory = false;  // read the file again for each pass of the fit instead of holding it
   bool help = false;
 };
 
@@ -153,6 +155,11 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
         "use every sample (default: samples far off the ellipsoid are excluded and counted in "
         "samples.outliers)"},
        [](O& o, V) { o.fit.reject_outliers = false; }},
+      {{"low-memory", "", "",
+        "memory stays flat however long FILE is: the file is read again for each of the fit's "
+        "passes instead of held (slower: a few dozen passes); the result is the same. Not with "
+        "- or --prior"},
+       [](O& o, V) { o.low_memory = true; }},
       {{"accept", "FILE|k=v,...", "",
         "acceptance limits (a file of key = value lines, or e.g. "
         "coverage_min=0.9,radius_std_max=0.02,verdicts=good|marginal); the result gains "
@@ -172,6 +179,11 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
   if (!operands.empty()) options.input = operands[0];
   if (!options.help && operands.empty())
     throw cli::UsageError("no input file (give a FILE, or - for stdin)");
+  if (options.low_memory && options.input == "-")
+    throw cli::UsageError(
+        "--low-memory reads FILE again for each pass of the fit, and stdin cannot be read again");
+  if (options.low_memory && !options.prior.empty())
+    throw cli::UsageError("--low-memory cannot be used with --prior (its fit holds the samples)");
   return options;
 }
 
@@ -209,12 +221,17 @@ int run(int argc, char** argv) {
   }
   const std::string name = options.input == "-" ? "stdin" : options.input;
   input::SampleFile file;
+  std::optional<FileSamples> file_samples;  // --low-memory: the file, read again per pass
   try {
-    file = read_input(options);
+    if (options.low_memory) {
+      file = file_samples.emplace(options.input, options.file).file();
+    } else {
+      file = read_input(options);
+    }
   } catch (const input::SampleFileError& error) {
     throw InputError(name + ": " + error.what());
   }
-  if (file.samples.empty()) {
+  if (file.sample_count == 0) {
     throw InputError(name + ": no samples" +
                      (file.skipped_lines > 0
                           ? " (all " + std::to_string(file.skipped_lines) + " data lines were bad)"
@@ -233,9 +250,14 @@ int run(int argc, char** argv) {
       throw InputError("--prior " + options.prior + " is in " + report::to_string(prior->units) +
                        ", the samples in " + report::to_string(options.fit.units));
   }
-  const fit::FitOutcome outcome = prior
-                                      ? fit::fit_with_prior(file.samples, prior->prior, options.fit)
-                                      : fit::fit_calibration(file.samples, options.fit);
+  fit::FitOutcome outcome;
+  if (prior) {
+    outcome = fit::fit_with_prior(file.samples, prior->prior, options.fit);
+  } else if (file_samples) {
+    outcome = fit::fit_calibration(*file_samples, options.fit);  // throws if the file changed
+  } else {
+    outcome = fit::fit_calibration(file.samples, options.fit);
+  }
   if (!outcome.ok()) {
     const fit::FitRefusal& refusal = *outcome.refusal;
     std::fputs((report::refusal_to_json(refusal).dump(2) + "\n").c_str(), stdout);
