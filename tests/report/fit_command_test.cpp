@@ -1,5 +1,7 @@
 // `magcal fit` as a user runs it: the real binary on real files (and stdin), exit status,
 // stdout and stderr.
+#include <fcntl.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -8,6 +10,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <numbers>
@@ -415,7 +418,7 @@ TEST_F(FitCommand, HelpDescribesEveryOption) {
   EXPECT_EQ(r.exit_status, 0);
   for (const char* option :
        {"--model", "--form", "--field", "--columns", "--skip-bad", "--format", "--units",
-        "--driver", "--external", "--orient", "--no-outlier-rejection", "FILE|-"}) {
+        "--driver", "--external", "--orient", "--no-outlier-rejection", "--low-memory", "FILE|-"}) {
     EXPECT_NE(r.out.find(option), std::string::npos) << option;
   }
 }
@@ -443,6 +446,184 @@ TEST_F(FitCommand, WindVaneCaptureIsPoorOrRefused) {
   }
   ASSERT_EQ(r.exit_status, 0) << r.err;
   EXPECT_EQ(json::parse(r.out).at("quality").at("verdict"), "poor") << r.out;
+}
+
+// A board turned by hand over part of the sphere only (directions within 70 degrees of one
+// axis), 3 % of its samples thrown off (a motor started, a steel tool passed): the outlier
+// rounds have work to do.
+std::string cap_with_outliers() {
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> noise(0.0, 1.5);  // counts
+  std::uniform_real_distribution<double> uniform(0.0, 1.0);
+  const double radius = 230;                                   // counts
+  const double z_min = std::cos(70 * std::numbers::pi / 180);  // the cap's edge
+  std::ostringstream text;
+  text << "# cap of 70 degrees with outliers\n";
+  for (int i = 0; i < 3000; ++i) {
+    const double z = z_min + (1 - z_min) * uniform(rng);
+    const double phi = 2 * std::numbers::pi * uniform(rng);
+    const double rho = std::sqrt(1 - z * z);
+    const double strength = i % 33 == 0 ? 1.4 : 1.0;  // an outlier: 40 % too strong
+    const double r = radius * strength;
+    text << (1.05 * r * rho * std::cos(phi) - 60 + noise(rng)) << ' '
+         << (0.97 * r * rho * std::sin(phi) - 200 + noise(rng)) << ' '
+         << (1.1 * r * z - 40 + noise(rng)) << '\n';
+  }
+  return text.str();
+}
+
+// --low-memory changes how the samples are held, nothing that is printed: the same stdout,
+// stderr and exit status on every kind of input, model choice and output. (Until the fit's
+// streaming engine is in, the fit gathers FileSamples into memory, so this checks the reading;
+// with it, it checks the engine too.)
+TEST_F(FitCommand, LowMemoryPrintsExactlyWhatTheDefaultPrints) {
+  const fs::path ck_copy = write_file("ck.csv", slurp(kCkExplorer));
+  ASSERT_EQ(std::system(("gzip " + shell_quote(ck_copy.string())).c_str()), 0);
+  const std::string bad = write_file("bad.txt", bazhin_with("-163 abc 1\nnan 1 2\n1 2\n")).string();
+  const std::string cap = write_file("cap.txt", cap_with_outliers()).string();
+  const std::vector<std::vector<std::string>> inputs = {
+      {kBazhin},
+      {"--columns", "mx,my,mz", "--units", "gauss", kCkExplorer},
+      {"--units", "gauss", ck_copy.string() + ".gz"},
+      {"--skip-bad", bad},
+      {cap},
+  };
+  const std::vector<std::vector<std::string>> fits = {
+      {}, {"--model", "full"}, {"--no-outlier-rejection"}};
+  const auto expect_same = [&](const std::vector<std::string>& args) {
+    std::string legend;
+    for (const std::string& arg : args) legend += arg + " ";
+    SCOPED_TRACE(legend);
+    const RunResult plain = run(args);
+    std::vector<std::string> low_memory_args = {"--low-memory"};
+    low_memory_args.insert(low_memory_args.end(), args.begin(), args.end());
+    const RunResult low = run(low_memory_args);
+    EXPECT_EQ(low.exit_status, plain.exit_status) << low.err;
+    EXPECT_EQ(low.out, plain.out);
+    EXPECT_EQ(low.err, plain.err);
+    return plain;
+  };
+  for (const std::vector<std::string>& input : inputs) {
+    for (const std::vector<std::string>& fit : fits) {
+      std::vector<std::string> args = fit;
+      args.insert(args.end(), input.begin(), input.end());
+      const RunResult r = expect_same(args);
+      EXPECT_EQ(r.exit_status, 0) << r.err;
+    }
+  }
+  // The cap's outliers are found, so the comparison above went through the outlier rounds.
+  EXPECT_GT(json::parse(expect_same({cap}).out).at("samples").at("outliers").get<int>(), 0);
+  // Exports, --accept, warnings, refusals and input errors.
+  expect_same({"--format", "px4", "--units", "gauss", "--columns", "4,5,6", kCkExplorer});
+  expect_same({"--format", "c", kBazhin});
+  expect_same({"--accept", "radius_std_max=0.001", kBazhin});
+  expect_same({"--columns", "1,2,3", kCkExplorer});
+  expect_same({write_file("three.txt", "1 2 3\n4 5 6\n7 8 10\n").string()});
+  expect_same({write_file("empty.txt", "").string()});
+  expect_same({write_file("junk.txt", bazhin_with("-163 abc 1\n")).string()});
+  expect_same({(dir_ / "nope.txt").string()});
+}
+
+TEST_F(FitCommand, LowMemoryRefusesStdinAndPrior) {
+  const RunResult full = run({kBazhin});
+  ASSERT_EQ(full.exit_status, 0) << full.err;
+  const fs::path prior = write_file("prior.json", full.out);
+  struct Refusal {
+    std::vector<std::string> args;
+    const char* message_part;
+  };
+  for (const Refusal& c : std::vector<Refusal>{
+           {{"--low-memory", "-"}, "stdin cannot be read again"},
+           {{"--low-memory", "--prior", prior.string(), kBazhin}, "cannot be used with --prior"}}) {
+    SCOPED_TRACE(c.message_part);
+    const RunResult r = run(c.args, kBazhin);
+    EXPECT_EQ(r.exit_status, 2);
+    EXPECT_NE(r.err.find(c.message_part), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("usage:"), std::string::npos) << r.err;
+    EXPECT_TRUE(r.out.empty()) << r.out;
+  }
+}
+
+// Peak resident memory (KiB) of `magcal fit ARGS...`, its output thrown away: wait4's rusage of
+// the child. A forked child starts with its parent's anonymous pages counted, so this process's
+// own must stay below what it measures (own_anonymous_rss_kib).
+long peak_rss_kib(const std::vector<std::string>& args) {
+  std::vector<std::string> all = {MAGCAL_PATH, "fit"};
+  all.insert(all.end(), args.begin(), args.end());
+  // argv is built before fork: the child only execs.
+  std::vector<char*> argv;
+  for (std::string& arg : all) argv.push_back(arg.data());
+  argv.push_back(nullptr);
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int null = open("/dev/null", O_WRONLY);
+    dup2(null, 1);
+    dup2(null, 2);
+    execv(argv[0], argv.data());
+    _exit(127);
+  }
+  int status = 0;
+  rusage usage{};
+  EXPECT_EQ(wait4(pid, &status, 0, &usage), pid);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "status " << status;
+  return usage.ru_maxrss;
+}
+
+// This process's anonymous resident memory (KiB): the floor under a forked child's peak.
+long own_anonymous_rss_kib() {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line)) {
+    if (line.rfind("RssAnon:", 0) == 0) return std::stol(line.substr(std::strlen("RssAnon:")));
+  }
+  return 0;
+}
+
+// `lines` samples on an ellipsoid (a Fibonacci sphere, scaled and moved), written line by line
+// so that this process holds none of them.
+std::string write_long_capture(const fs::path& path, std::size_t lines) {
+  std::FILE* out = std::fopen(path.c_str(), "w");
+  const double golden_angle = std::numbers::pi * (3 - std::sqrt(5.0));
+  for (std::size_t i = 0; i < lines; ++i) {
+    const double z = 1 - 2 * (static_cast<double>(i) + 0.5) / static_cast<double>(lines);
+    const double rho = std::sqrt(1 - z * z);
+    const double phi = golden_angle * static_cast<double>(i);
+    std::fprintf(out, "%.2f %.2f %.2f\n", 241.5 * rho * std::cos(phi) - 60,
+                 223.1 * rho * std::sin(phi) - 200, 253.0 * z - 40);
+  }
+  std::fclose(out);
+  return path.string();
+}
+
+// The point of --low-memory: ten times the file, the same peak memory, where the default holds
+// every sample. Cheap: the offset model without outlier rounds takes few passes. (Fails until
+// the fit's streaming engine is in: until then the fit gathers FileSamples into a vector.)
+TEST_F(FitCommand, LowMemoryPeakMemoryStaysFlatAsTheFileGrowsTenfold) {
+  // The default holds the 900000 samples more (24 bytes each: 21.1 MiB) at least; --low-memory
+  // only its fixed buffers (a 256 KiB line buffer, a 96 KiB chunk) and allocator noise.
+  constexpr long kDefaultGrowthMinKib = 15 * 1024;
+  constexpr long kLowMemoryGrowthMaxKib = 3 * 1024;
+  const std::string small = write_long_capture(dir_ / "1e5.txt", 100000);
+  const std::string large = write_long_capture(dir_ / "1e6.txt", 1000000);
+  const auto peak = [](const std::string& path, bool low_memory) {
+    std::vector<std::string> args = {"--model", "offset", "--no-outlier-rejection"};
+    if (low_memory) args.push_back("--low-memory");
+    args.push_back(path);
+    return peak_rss_kib(args);
+  };
+  const long default_small = peak(small, false);
+  const long default_large = peak(large, false);
+  const long low_small = peak(small, true);
+  const long low_large = peak(large, true);
+  const long floor = own_anonymous_rss_kib();
+  std::printf(
+      "peak RSS KiB, 1e5 / 1e6 lines: default %ld / %ld, --low-memory %ld / %ld "
+      "(this test's own anonymous: %ld)\n",
+      default_small, default_large, low_small, low_large, floor);
+  // Else the child's peak would be this process's pages, the same however long the file.
+  ASSERT_LT(floor, low_small);
+  EXPECT_GT(default_large - default_small, kDefaultGrowthMinKib);
+  EXPECT_LT(low_large - low_small, kLowMemoryGrowthMaxKib);
 }
 
 }  // namespace
