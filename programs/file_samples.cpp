@@ -2,6 +2,8 @@
 // first scan so that every pass hands the fit the same samples.
 #include "file_samples.hpp"
 
+#include <sys/stat.h>
+
 #include <span>
 #include <string>
 #include <utility>
@@ -12,6 +14,14 @@ namespace magcal::programs {
 
 FileSamples::FileSamples(std::string path, input::SampleFileOptions options)
     : path_(std::move(path)), options_(std::move(options)) {
+  // A pipe or a device gives its bytes once (and opening a FIFO again could wait for ever). A
+  // path that cannot be stat'ed is left to the scan, which names the problem as usual.
+  struct stat info {};
+  if (::stat(path_.c_str(), &info) == 0 && !S_ISREG(info.st_mode)) {
+    throw InputError(path_ +
+                     " is not a regular file, and --low-memory reads it again for each "
+                     "pass of the fit");
+  }
   // The first scan only counts: its samples are not needed before the fit's first pass.
   first_ = input::scan_sample_path(path_, options_, [](std::span<const Eigen::Vector3d>) {});
   if (first_.opened != first_.finished) throw InputError(path_ + " changed while it was read");

@@ -15,6 +15,7 @@ class FileSamples final : public fit::SamplePasses {
  public:
   // Reads the file once, for what a command reports of it before fitting: its errors (thrown as
   // input::SampleFileError, as read_sample_path throws them), warnings, counts and sample count.
+  // Throws InputError for a path that is no regular file (a pipe cannot be read again).
   FileSamples(std::string path, input::SampleFileOptions options);
 
   // The first read's counts, warnings, header and columns; `samples` is empty.

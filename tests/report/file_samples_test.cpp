@@ -1,6 +1,7 @@
 // FileSamples, the source of `magcal fit --low-memory`: every pass reads the file again and
 // hands on the samples read_sample_path keeps; a file that is not the same between passes (or
 // during one) is an input error, never other samples handed to the fit.
+#include <sys/stat.h>
 #include <zlib.h>
 
 #include <cstdio>
@@ -112,6 +113,19 @@ TEST(FileSamples, EveryPassHandsOnTheSamplesReadSamplePathKeeps) {
       source.pass(visitor);
       ASSERT_EQ(visitor.samples, read.samples) << "pass " << pass;
     }
+  }
+}
+
+TEST(FileSamples, APipeIsRefusedBeforeItIsRead) {
+  TempDir dir;
+  const fs::path fifo = dir.path / "samples.fifo";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  try {
+    FileSamples source(fifo.string(), {});  // would block in open() were it read
+    FAIL() << "a FIFO was taken";
+  } catch (const InputError& error) {
+    EXPECT_NE(std::string(error.what()).find("not a regular file"), std::string::npos)
+        << error.what();
   }
 }
 
