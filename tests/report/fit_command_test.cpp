@@ -599,6 +599,9 @@ std::string write_long_capture(const fs::path& path, std::size_t lines) {
 // every sample. Cheap: the offset model without outlier rounds takes few passes. (Fails until
 // the fit's streaming engine is in: until then the fit gathers FileSamples into a vector.)
 TEST_F(FitCommand, LowMemoryPeakMemoryStaysFlatAsTheFileGrowsTenfold) {
+#if defined(__SANITIZE_ADDRESS__)
+  GTEST_SKIP() << "AddressSanitizer's shadow and quarantine are not the program's memory";
+#endif
   // The default holds the 900000 samples more (24 bytes each: 21.1 MiB) at least; --low-memory
   // only its fixed buffers (a 256 KiB line buffer, a 96 KiB chunk) and allocator noise.
   constexpr long kDefaultGrowthMinKib = 15 * 1024;
