@@ -937,11 +937,21 @@ SampleScan read_gzip(const std::string& path, const SampleFileOptions& options,
   LineStream lines(reader);
   lines.run([&](char* into, std::size_t room) {
     const int got = gzread(file.get(), into, static_cast<unsigned>(room));
+    if (got > 0) return static_cast<std::size_t>(got);
+    int code = Z_OK;
+    std::string_view message = gzerror(file.get(), &code);
+    // zlib's end of a cut-off stream is a 0 with Z_BUF_ERROR, not an error: without this a
+    // truncated file would be fitted on its first part without a word.
+    if (code == Z_BUF_ERROR) {
+      throw SampleFileError(0, "'" + path + "' is cut short: its gzip data ends early");
+    }
     if (got < 0) {
-      int code = 0;
-      const char* message = gzerror(file.get(), &code);
+      // zlib names the stream "<fd:N>: " before its message (gzdopen's name for it).
+      if (const auto colon = message.find(": ");
+          message.starts_with("<fd:") && colon != message.npos)
+        message.remove_prefix(colon + 2);
       throw SampleFileError(0, "'" + path + "' is not valid gzip data: " +
-                                   (code == Z_ERRNO ? std::strerror(errno) : message));
+                                   (code == Z_ERRNO ? std::strerror(errno) : std::string(message)));
     }
     return static_cast<std::size_t>(got);
   });

@@ -189,6 +189,35 @@ TEST_F(FitCommand, ACorruptGzipFileIsAnInputError) {
   EXPECT_NE(r.err.find("broken.csv.gz"), std::string::npos) << r.err;
 }
 
+// A download or copy cut off half way: an input error, not a fit of the first half.
+TEST_F(FitCommand, ACutShortGzipFileIsAnInputError) {
+  const fs::path whole = dir_ / "whole.txt.gz";
+  const std::string compress = "gzip -c '" + std::string(kBazhin) + "' > '" + whole.string() + "'";
+  ASSERT_EQ(std::system(compress.c_str()), 0);
+  ASSERT_EQ(run({whole.string()}).exit_status, 0);
+  const fs::path cut = dir_ / "cut.txt.gz";
+  fs::copy_file(whole, cut);
+  fs::resize_file(cut, fs::file_size(whole) / 2);
+  for (const std::vector<std::string>& args :
+       {std::vector<std::string>{cut.string()}, {"--low-memory", cut.string()}}) {
+    const RunResult r = run(args);
+    EXPECT_EQ(r.exit_status, 2) << r.out;
+    EXPECT_NE(r.err.find("cut.txt.gz"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("cut short"), std::string::npos) << r.err;
+    EXPECT_TRUE(r.out.empty()) << r.out;
+  }
+  // Damaged in the middle: zlib's own finding, without its "<fd:N>: " name for the stream.
+  const fs::path damaged = dir_ / "damaged.txt.gz";
+  std::string bytes = slurp(whole);
+  for (std::size_t i = bytes.size() / 3; i < bytes.size() / 3 + 16; ++i) bytes[i] ^= '\x5a';
+  std::ofstream(damaged, std::ios::binary) << bytes;
+  const RunResult r = run({damaged.string()});
+  EXPECT_EQ(r.exit_status, 2) << r.out;
+  EXPECT_NE(r.err.find("'" + damaged.string() + "' is not valid gzip data: "), std::string::npos)
+      << r.err;
+  EXPECT_EQ(r.err.find("<fd:"), std::string::npos) << r.err;
+}
+
 // --prior end to end: the full capture's result JSON is read back as the prior and the re-check
 // of the same samples keeps its K shape. (Small caps of this capture against the same prior:
 // fit_captures_test.)
@@ -554,12 +583,23 @@ long peak_rss_kib(const std::vector<std::string>& args) {
   std::vector<char*> argv;
   for (std::string& arg : all) argv.push_back(arg.data());
   argv.push_back(nullptr);
+  // Under AddressSanitizer, freed blocks wait in a quarantine (256 MiB by default) that grows
+  // with what the program frees, not with what it holds: off, so that the peak is the
+  // program's own. Other builds ignore the variable.
+  std::string asan = "ASAN_OPTIONS=quarantine_size_mb=0";
+  if (const char* given = std::getenv("ASAN_OPTIONS")) asan += std::string(":") + given;
+  std::vector<char*> env;
+  for (char** e = environ; *e != nullptr; ++e) {
+    if (std::strncmp(*e, "ASAN_OPTIONS=", 13) != 0) env.push_back(*e);
+  }
+  env.push_back(asan.data());
+  env.push_back(nullptr);
   const pid_t pid = fork();
   if (pid == 0) {
     const int null = open("/dev/null", O_WRONLY);
     dup2(null, 1);
     dup2(null, 2);
-    execv(argv[0], argv.data());
+    execve(argv[0], argv.data(), env.data());
     _exit(127);
   }
   int status = 0;
@@ -596,12 +636,9 @@ std::string write_long_capture(const fs::path& path, std::size_t lines) {
 }
 
 // The point of --low-memory: ten times the file, the same peak memory, where the default holds
-// every sample. Cheap: the offset model without outlier rounds takes few passes. (Fails until
-// the fit's streaming engine is in: until then the fit gathers FileSamples into a vector.)
+// every sample. The offset model without outlier rounds takes few passes; the default fit, the
+// automatic walk with its outlier rounds, is measured at 1e6 lines too.
 TEST_F(FitCommand, LowMemoryPeakMemoryStaysFlatAsTheFileGrowsTenfold) {
-#if defined(__SANITIZE_ADDRESS__)
-  GTEST_SKIP() << "AddressSanitizer's shadow and quarantine are not the program's memory";
-#endif
   // The default holds the 900000 samples more (24 bytes each: 21.1 MiB) at least; --low-memory
   // only its fixed buffers (a 256 KiB line buffer, a 96 KiB chunk) and allocator noise.
   constexpr long kDefaultGrowthMinKib = 15 * 1024;
@@ -618,15 +655,17 @@ TEST_F(FitCommand, LowMemoryPeakMemoryStaysFlatAsTheFileGrowsTenfold) {
   const long default_large = peak(large, false);
   const long low_small = peak(small, true);
   const long low_large = peak(large, true);
+  const long low_large_rounds = peak_rss_kib({"--low-memory", large});
   const long floor = own_anonymous_rss_kib();
   std::printf(
-      "peak RSS KiB, 1e5 / 1e6 lines: default %ld / %ld, --low-memory %ld / %ld "
-      "(this test's own anonymous: %ld)\n",
-      default_small, default_large, low_small, low_large, floor);
+      "peak RSS KiB, 1e5 / 1e6 lines: default %ld / %ld, --low-memory %ld / %ld, 1e6 with "
+      "the automatic model and outlier rounds %ld (this test's own anonymous: %ld)\n",
+      default_small, default_large, low_small, low_large, low_large_rounds, floor);
   // Else the child's peak would be this process's pages, the same however long the file.
   ASSERT_LT(floor, low_small);
   EXPECT_GT(default_large - default_small, kDefaultGrowthMinKib);
   EXPECT_LT(low_large - low_small, kLowMemoryGrowthMaxKib);
+  EXPECT_LT(low_large_rounds - low_small, kLowMemoryGrowthMaxKib);
 }
 
 }  // namespace
