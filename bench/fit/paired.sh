@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # Paired, interleaved whole-process benchmark of `magcal fit` against the numpy Li-Griffiths
-# script (and, when given, an older magcal binary) on the same files. Each round runs every
-# program once, in an order that rotates per round, so a shared machine's load falls on all of
-# them alike; the figures are medians over the rounds of /usr/bin/time's wall, CPU (user + sys,
-# 10 ms steps) and peak RSS, and, when perf is installed, perf stat's task-clock (CPU in ms,
-# /usr/bin/time's own ~1 ms included), with the load average before and after. hyperfine (compare.sh) runs one program's
-# runs back to back, which a load that changes by the minute turns into a difference.
+# script, a plain C least-squares program (plain_lsq.c, compiled here with `cc -O2`) and, when
+# given, an older magcal binary, on the same files. Each round runs every program once, in an
+# order that rotates per round, so a shared machine's load falls on all of them alike; the
+# figures are medians over the rounds of /usr/bin/time's wall, CPU (user + sys, 10 ms steps) and
+# peak RSS, and, when perf is installed, perf stat's task-clock (CPU in ms, /usr/bin/time's own
+# ~1 ms included), with the load average before and after. hyperfine (compare.sh) runs one
+# program's runs back to back, which a load that changes by the minute turns into a difference.
 # Needs python3-numpy (install-deps.sh with MAGCAL_WITH_BENCH=1). Figures: fit/README.md "Speed".
 # usage: bench/fit/paired.sh [BUILD_DIR] [ROUNDS] [OLD_MAGCAL]   (default: build 11)
 set -euo pipefail
@@ -18,14 +19,17 @@ work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 py=/usr/bin/python3  # Debian's, which has python3-numpy
 perf=$(command -v perf || true)
+# The plain C peer built as its user would: the system compiler, -O2, no other flags.
+"${CC:-cc}" -std=c11 -O2 -o "$work/plain_lsq" "$here/plain_lsq.c" -lm
 
-names=(magcal numpy)
+names=(magcal numpy plainc)
 [[ -n "$old" ]] && names+=(magcal-old)
 command_of() {  # name file
   case $1 in
     magcal) echo "$magcal fit $2" ;;
     magcal-old) echo "$old fit $2" ;;
     numpy) echo "$py $here/li_griffiths.py $2" ;;
+    plainc) echo "$work/plain_lsq $2" ;;
   esac
 }
 
@@ -53,8 +57,10 @@ for n in 100000 1000000; do
       echo "$user $sys" | awk '{print $1 + $2}' >>"$work/$name-$n.cpu"
       echo "$rss" >>"$work/$name-$n.rss"
     done
-    paste <(tail -n1 "$work/magcal-$n.wall") <(tail -n1 "$work/numpy-$n.wall") |
-      awk '{print $1 / $2}' >>"$work/ratio-$n"
+    for peer in numpy plainc; do
+      paste <(tail -n1 "$work/magcal-$n.wall") <(tail -n1 "$work/$peer-$n.wall") |
+        awk '{print ($2 > 0) ? $1 / $2 : "inf"}' >>"$work/ratio-$peer-$n"
+    done
   done
   load_after=$(cut -d' ' -f1-3 /proc/loadavg)
   echo "== $n lines, $rounds rounds, load average before $load_before, after $load_after"
@@ -66,8 +72,10 @@ for n in 100000 1000000; do
       printf '%-11s task-clock %.1f ms\n' "$name" "$(median <"$work/$name-$n.task")"
     fi
   done
-  awk -v a="$(median <"$work/magcal-$n.wall")" -v b="$(median <"$work/numpy-$n.wall")" \
-    -v c="$(median <"$work/magcal-$n.cpu")" -v d="$(median <"$work/numpy-$n.cpu")" \
-    -v r="$(median <"$work/ratio-$n")" \
-    'BEGIN {printf "magcal / numpy: wall %.3f (median of the rounds\x27 ratios %.3f), cpu %.3f\n", a / b, r, c / d}'
+  for peer in numpy plainc; do
+    awk -v p="$peer" -v a="$(median <"$work/magcal-$n.wall")" -v b="$(median <"$work/$peer-$n.wall")" \
+      -v c="$(median <"$work/magcal-$n.cpu")" -v d="$(median <"$work/$peer-$n.cpu")" \
+      -v r="$(median <"$work/ratio-$peer-$n")" \
+      'BEGIN {printf "magcal / %s: wall %.3f (median of the rounds\x27 ratios %.3f), cpu %.3f\n", p, a / b, r, c / d}'
+  done
 done
