@@ -1,6 +1,6 @@
 // A sample file as the fit's source of passes (`magcal fit --low-memory`): read again for every
 // pass instead of held, so memory stays flat however long the file. The price is the reading:
-// the fit takes a few dozen passes.
+// the fit takes 15 to 30 passes.
 #pragma once
 
 #include <cstddef>
