@@ -33,7 +33,7 @@ struct DecodeCommandOptions {
 protocol::Units parse_known_units(const std::string& text) {
   const auto units = protocol::parse_units(text);
   if (!units || *units == protocol::Units::unknown)
-    throw std::invalid_argument("is not one of counts, ut, gauss, mg");
+    throw std::invalid_argument("is not one of " + unit_names());
   return *units;
 }
 
@@ -46,7 +46,7 @@ const std::vector<cli::Option<DecodeCommandOptions>>& decode_options() {
         "what the bridge sends: binary, ascii, motioncal or auto"},
        [](O& o, V v) {
          const auto format = protocol::parse_format(v);
-         if (!format) throw std::invalid_argument("is not one of binary, ascii, motioncal, auto");
+         if (!format) throw std::invalid_argument("is not one of " + protocol::format_names());
          o.decoder.format = *format;
        }},
       {{"chip", "C", "hmc5883l",
@@ -54,7 +54,7 @@ const std::vector<cli::Option<DecodeCommandOptions>>& decode_options() {
         "frames name it)"},
        [](O& o, V v) {
          const auto chip = protocol::parse_chip(v);
-         if (!chip) throw std::invalid_argument("is not one of hmc5883l, qmc5883l");
+         if (!chip) throw std::invalid_argument("is not one of " + protocol::chip_names());
          o.decoder.chip = *chip;
        }},
       {{"units", "U", "counts; motioncal: its 0.1 uT integers",

@@ -68,7 +68,7 @@ double parse_positive_number(const std::string& text) {
 
 void set_units(FitCommandOptions& options, const std::string& text) {
   const auto units = report::parse_units(text);
-  if (!units) throw std::invalid_argument("is not one of counts, ut, gauss, mg");
+  if (!units) throw std::invalid_argument("is not one of " + unit_names());
   options.fit.units = *units;
 }
 
@@ -92,13 +92,13 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
         "ellipsoid)"},
        [](O& o, V v) {
          const auto model = fit::parse_model(v);
-         if (!model) throw std::invalid_argument("is not one of auto, offset, diagonal, full");
+         if (!model) throw std::invalid_argument("is not one of " + fit::model_names());
          o.fit.model = *model;
        }},
       {{"form", "F", "symmetric: K adds no rotation", "symmetric or upper (upper-triangular K)"},
        [](O& o, V v) {
          const auto form = fit::parse_form(v);
-         if (!form) throw std::invalid_argument("is not one of symmetric, upper");
+         if (!form) throw std::invalid_argument("is not one of " + fit::form_names());
          o.fit.form = *form;
        }},
       {{"field", "F", "1", "scale K so the calibrated field has magnitude F (0.001 to 1000000)"},
@@ -126,7 +126,7 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
         "CAL_MAG0_* lines)"},
        [](O& o, V v) {
          const auto format = report::parse_export_format(v);
-         if (!format) throw std::invalid_argument("is not one of json, c, ardupilot, px4");
+         if (!format) throw std::invalid_argument("is not one of " + report::export_format_names());
          o.format = *format;
        }},
       {{"units", "U", "",

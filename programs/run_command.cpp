@@ -25,6 +25,7 @@
 #include "daemon_client.hpp"
 #include "magcal/cli/daemon_rows.hpp"
 #include "magcal/cli/option_table.hpp"
+#include "magcal/report/report.hpp"
 
 namespace magcal::programs {
 namespace {
@@ -115,8 +116,10 @@ const std::vector<cli::Option<RunOptions>>& run_options() {
        }},
       {{"export", "c|ardupilot|px4", "", "write the result's export to --output"},
        [](O& o, V v) {
-         if (v != "c" && v != "ardupilot" && v != "px4")
-           throw std::invalid_argument("is not one of c, ardupilot, px4");
+         const auto format = report::parse_export_format(v);
+         if (!format || *format == report::ExportFormat::json)
+           throw std::invalid_argument("is not one of " +
+                                       report::export_format_names({report::ExportFormat::json}));
          o.export_format = v;
        }},
       {{"output", "F", "", "the file --export writes"}, [](O& o, V v) { o.output = v; }},

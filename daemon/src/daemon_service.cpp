@@ -125,7 +125,7 @@ Reply DaemonService::fit(const json& body) {
       const auto units =
           body["units"].is_string() ? parse_unit(body["units"].get<std::string>()) : std::nullopt;
       if (!units || *units == Unit::unknown)
-        return error_reply(400, "BAD_REQUEST", "units must be ut, gauss, mg or counts");
+        return error_reply(400, "BAD_REQUEST", "units must be one of " + unit_names());
       if (!conversion_factor(stored_units, *units))
         return error_reply(409, "UNITS_UNAVAILABLE",
                            std::string("the samples are stored in ") + to_string(stored_units) +
@@ -138,13 +138,13 @@ Reply DaemonService::fit(const json& body) {
                              ? fit::parse_model(body["model"].get<std::string>())
                              : std::nullopt;
       if (!model)
-        return error_reply(400, "BAD_REQUEST", "model must be auto, offset, diagonal or full");
+        return error_reply(400, "BAD_REQUEST", "model must be one of " + fit::model_names());
       options.model = *model;
     }
     if (body.contains("form") && !body["form"].is_null()) {
       const auto form = body["form"].is_string() ? fit::parse_form(body["form"].get<std::string>())
                                                  : std::nullopt;
-      if (!form) return error_reply(400, "BAD_REQUEST", "form must be symmetric or upper");
+      if (!form) return error_reply(400, "BAD_REQUEST", "form must be one of " + fit::form_names());
       options.form = *form;
     }
     if (body.contains("field") && !body["field"].is_null()) {
@@ -277,7 +277,7 @@ Reply export_reply(const json& result, const std::optional<std::string>& format,
   if (!format) return json_reply(200, result);
   const auto export_format = report::parse_export_format(*format);
   if (!export_format)
-    return error_reply(400, "BAD_FORMAT", "format must be json, c, ardupilot or px4");
+    return error_reply(400, "BAD_FORMAT", "format must be one of " + report::export_format_names());
   if (*export_format == report::ExportFormat::json) return json_reply(200, result);
   Reply reply;
   try {

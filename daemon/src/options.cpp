@@ -70,13 +70,13 @@ const std::vector<cli::Option<Options>>& option_table() {
            return;
          }
          const auto format = protocol::parse_format(v);
-         if (!format) throw std::invalid_argument("expected auto, binary, ascii or motioncal");
+         if (!format) throw std::invalid_argument("expected one of " + protocol::format_names());
          o.format = *format;
        }},
       {{"chip", "C", "hmc5883l", "the magnetometer: hmc5883l or qmc5883l"},
        [](Options& o, const std::string& v) {
          const auto chip = protocol::parse_chip(v);
-         if (!chip) throw std::invalid_argument("expected hmc5883l or qmc5883l");
+         if (!chip) throw std::invalid_argument("expected one of " + protocol::chip_names());
          o.chip = *chip;
        }},
       {{"units", "U", "ut",
@@ -85,14 +85,14 @@ const std::vector<cli::Option<Options>>& option_table() {
        [](Options& o, const std::string& v) {
          const auto units = protocol::parse_units(v);
          if (!units || *units == protocol::Units::unknown)
-           throw std::invalid_argument("expected ut, gauss, mg or counts");
+           throw std::invalid_argument("expected one of " + unit_names());
          o.units = *units;
        }},
       {{"input-units", "U", "counts", "what ascii lines carry: counts, ut, gauss or mg"},
        [](Options& o, const std::string& v) {
          const auto units = protocol::parse_units(v);
          if (!units || *units == protocol::Units::unknown)
-           throw std::invalid_argument("expected counts, ut, gauss or mg");
+           throw std::invalid_argument("expected one of " + unit_names());
          o.input_units = *units;
        }},
       {{"listen", "HOST:PORT", "127.0.0.1:8750",

@@ -390,7 +390,6 @@ class OutlierRounds {
   }
 
   const std::vector<MomentSums>& groups() const { return sums_; }
-  MomentSums total() const { return total_of(sums_); }
   std::size_t selected_count() const { return selected_count_; }
   detail::Inliers selection() const {
     return held_ != nullptr ? detail::Inliers::of_mask(mask_) : selection_;

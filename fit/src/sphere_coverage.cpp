@@ -267,10 +267,10 @@ Coverage compute_coverage(const std::vector<Eigen::Vector3d>& samples,
 }
 
 // One table per enum; the first spelling of a value is the printed one (enum_names.hpp).
-constexpr EnumName<Model> kModelNames[] = {{Model::offset, "offset"},
+constexpr EnumName<Model> kModelNames[] = {{Model::automatic, "auto"},
+                                           {Model::offset, "offset"},
                                            {Model::diagonal, "diagonal"},
                                            {Model::full, "full"},
-                                           {Model::automatic, "auto"},
                                            {Model::automatic, "automatic"}};
 constexpr EnumName<Form> kFormNames[] = {{Form::symmetric, "symmetric"}, {Form::upper, "upper"}};
 constexpr EnumName<Verdict> kVerdictNames[] = {
@@ -294,6 +294,14 @@ std::optional<Model> parse_model(const std::string& text) {
 
 std::optional<Form> parse_form(const std::string& text) {
   return parse_name(kFormNames, text);
+}
+
+std::string model_names() {
+  return spellings(kModelNames);
+}
+
+std::string form_names() {
+  return spellings(kFormNames);
 }
 
 }  // namespace magcal::fit

@@ -32,6 +32,14 @@ constexpr EnumName<Chip> kChipNames[] = {{Chip::hmc5883l, "hmc5883l"},
                                          {Chip::hmc5883l, "hmc5883"},
                                          {Chip::qmc5883l, "qmc5883"}};
 
+std::string format_names(std::initializer_list<Format> except) {
+  return spellings(kFormatNames, except);
+}
+
+std::string chip_names() {
+  return spellings(kChipNames);
+}
+
 const char* to_string(Format format) {
   return name_of(kFormatNames, format, "auto");
 }

@@ -576,6 +576,10 @@ std::optional<ExportFormat> parse_export_format(const std::string& text) {
   return parse_name(kExportFormatNames, text);
 }
 
+std::string export_format_names(std::initializer_list<ExportFormat> except) {
+  return spellings(kExportFormatNames, except);
+}
+
 std::string render_export(const nlohmann::json& result_json, ExportFormat format,
                           const ExportOptions& options) {
   const StoredCalibration cal = read_calibration(result_json);

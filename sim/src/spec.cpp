@@ -153,7 +153,8 @@ Truth load_truth_file(const std::string& path) {
 
 void validate(const SimOptions& o) {
   if (o.format == protocol::Format::automatic) {
-    fail("format: the simulator needs a concrete format (binary, ascii or motioncal)");
+    fail("format: the simulator needs a concrete format (" +
+         protocol::format_names({protocol::Format::automatic}) + ")");
   }
   if (!std::isfinite(o.rate_hz) || o.rate_hz < 0) fail("rate: must be a number >= 0 Hz");
   if (!std::isfinite(o.noise_counts) || o.noise_counts < 0) fail("noise: must be >= 0 counts");
@@ -187,13 +188,13 @@ const std::vector<cli::Option<SimSettings>>& sim_option_table() {
        [](S& s, V v) {
          const auto format = protocol::parse_format(v);
          if (!format || *format == protocol::Format::automatic)
-           fail("is not one of binary, ascii, motioncal");
+           fail("is not one of " + protocol::format_names({protocol::Format::automatic}));
          s.options.format = *format;
        }},
       {{"chip", "C", "hmc5883l", "the magnetometer: hmc5883l or qmc5883l"},
        [](S& s, V v) {
          const auto chip = protocol::parse_chip(v);
-         if (!chip) fail("is not one of hmc5883l, qmc5883l");
+         if (!chip) fail("is not one of " + protocol::chip_names());
          s.options.chip = *chip;
        }},
       {{"gain", "CODE", "1", "gain setting sent in binary frames, 0..255"},

@@ -2,7 +2,9 @@
 // back to it, the aliases parse, and a spelling of no row is refused.
 #include <gtest/gtest.h>
 
+#include <sstream>
 #include <string>
+#include <vector>
 
 #include "magcal/enum_names.hpp"
 #include "magcal/fit/fit.hpp"
@@ -60,6 +62,38 @@ TEST(EnumNames, TheAliasesStillParseAndPrintAsTheirValue) {
   EXPECT_FALSE(protocol::parse_format("nmea").has_value());
   EXPECT_FALSE(fit::parse_model("quadric").has_value());
   EXPECT_FALSE(report::parse_export_format("xml").has_value());
+}
+
+TEST(EnumNames, ErrorsListThePrintedSpellingsWithoutAliasesOrWhatIsExcepted) {
+  EXPECT_EQ(magcal::spellings(kColourNames), "red, green");
+  EXPECT_EQ(magcal::spellings(kColourNames, {Colour::red}), "green");
+  EXPECT_EQ(fit::model_names(), "auto, offset, diagonal, full");
+  EXPECT_EQ(fit::form_names(), "symmetric, upper");
+  EXPECT_EQ(protocol::format_names(), "binary, ascii, motioncal, auto");
+  EXPECT_EQ(protocol::format_names({protocol::Format::automatic}), "binary, ascii, motioncal");
+  EXPECT_EQ(protocol::chip_names(), "hmc5883l, qmc5883l");
+  EXPECT_EQ(report::export_format_names({report::ExportFormat::json}), "c, ardupilot, px4");
+  EXPECT_EQ(magcal::unit_names(), "counts, uT, gauss, mG");
+}
+
+// Each name an error lists is accepted by the parser whose error lists it.
+TEST(EnumNames, EveryListedNameParses) {
+  const auto names = [](const std::string& list) {
+    std::vector<std::string> out;
+    std::stringstream in(list);
+    for (std::string name; std::getline(in >> std::ws, name, ',');) out.push_back(name);
+    return out;
+  };
+  for (const auto& n : names(fit::model_names())) EXPECT_TRUE(fit::parse_model(n)) << n;
+  for (const auto& n : names(fit::form_names())) EXPECT_TRUE(fit::parse_form(n)) << n;
+  for (const auto& n : names(protocol::format_names())) EXPECT_TRUE(protocol::parse_format(n)) << n;
+  for (const auto& n : names(protocol::chip_names())) EXPECT_TRUE(protocol::parse_chip(n)) << n;
+  for (const auto& n : names(report::export_format_names()))
+    EXPECT_TRUE(report::parse_export_format(n)) << n;
+  for (const auto& n : names(magcal::unit_names())) {
+    const auto unit = magcal::parse_unit(n);
+    EXPECT_TRUE(unit && *unit != magcal::Unit::unknown) << n;
+  }
 }
 
 }  // namespace

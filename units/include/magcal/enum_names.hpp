@@ -3,8 +3,11 @@
 // accepts. Both directions read the same table, so a spelling cannot be added to one only.
 #pragma once
 
+#include <algorithm>
 #include <cstddef>
+#include <initializer_list>
 #include <optional>
+#include <string>
 #include <string_view>
 
 namespace magcal {
@@ -29,6 +32,22 @@ constexpr std::optional<Enum> parse_name(const EnumName<Enum> (&table)[N], std::
   for (const EnumName<Enum>& row : table)
     if (text == row.name) return row.value;
   return std::nullopt;
+}
+
+// The printed spelling of every value of `table` but those in `except`, in the table's order,
+// joined by ", " ("binary, ascii, motioncal"): what an error lists as accepted. Aliases are
+// left out.
+template <class Enum, std::size_t N>
+std::string spellings(const EnumName<Enum> (&table)[N], std::initializer_list<Enum> except = {}) {
+  std::string out;
+  for (std::size_t i = 0; i < N; ++i) {
+    const Enum value = table[i].value;
+    const bool alias =
+        std::any_of(table, table + i, [&](const auto& r) { return r.value == value; });
+    if (alias || std::find(except.begin(), except.end(), value) != except.end()) continue;
+    out += (out.empty() ? "" : ", ") + std::string(table[i].name);
+  }
+  return out;
 }
 
 }  // namespace magcal

@@ -47,6 +47,14 @@ inline const char* to_string(Unit unit) {
   return unit_info(unit).name;
 }
 
+// The units a --units option takes, as printed: "counts, uT, gauss, mG".
+inline std::string unit_names() {
+  std::string out;
+  for (const UnitInfo& info : kUnits)
+    if (info.unit != Unit::unknown) out += (out.empty() ? "" : ", ") + std::string(info.name);
+  return out;
+}
+
 // Accepts every alias of kUnits in any case ("uT", "ut", "µT", "microtesla", "mG", ...).
 inline std::optional<Unit> parse_unit(std::string_view text) {
   std::string lower(text);

@@ -204,5 +204,8 @@ const char* to_string(IssueCode code);    // "LOW_COVERAGE", ...
 const char* to_string(RefusalCode code);  // "TOO_FEW_SAMPLES", ...
 std::optional<Model> parse_model(const std::string& text);
 std::optional<Form> parse_form(const std::string& text);
+// What parse_model and parse_form take, as printed: "auto, offset, diagonal, full".
+std::string model_names();
+std::string form_names();
 
 }  // namespace magcal::fit

@@ -6,6 +6,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <initializer_list>
 #include <iterator>
 #include <memory>
 #include <optional>
@@ -134,6 +135,10 @@ const char* to_string(Format format);  // "binary", "ascii", "motioncal", "auto"
 const char* to_string(Chip chip);      // "hmc5883l", "qmc5883l"
 std::optional<Format> parse_format(const std::string& text);  // also accepts "automatic"
 std::optional<Chip> parse_chip(const std::string& text);
+// What parse_format (but `except`) and parse_chip take, as printed: "binary, ascii, motioncal,
+// auto" and "hmc5883l, qmc5883l".
+std::string format_names(std::initializer_list<Format> except = {});
+std::string chip_names();
 inline std::optional<Units> parse_units(const std::string& text) {
   return parse_unit(text);
 }

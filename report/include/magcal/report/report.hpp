@@ -5,6 +5,7 @@
 
 #include <array>
 #include <cstddef>
+#include <initializer_list>
 #include <istream>
 #include <optional>
 #include <stdexcept>
@@ -55,6 +56,8 @@ nlohmann::json refusal_to_json(const fit::FitRefusal& refusal);
 
 enum class ExportFormat { json, c, ardupilot, px4 };
 std::optional<ExportFormat> parse_export_format(const std::string& text);
+// What parse_export_format (but `except`) takes, as printed: "json, c, ardupilot, px4".
+std::string export_format_names(std::initializer_list<ExportFormat> except = {});
 
 const char* to_string(ExportFormat format);
 
