@@ -8,7 +8,8 @@ target_link_libraries(daemon_e2e_test PRIVATE magcal_test_support magcal_sim mag
 gtest_discover_tests(daemon_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 
 add_executable(daemon_unit_test unit_test.cpp)
-target_link_libraries(daemon_unit_test PRIVATE magcald_core GTest::gtest_main magcal_warnings)
+target_link_libraries(daemon_unit_test
+  PRIVATE magcald_core magcal_test_files GTest::gtest_main magcal_warnings)
 gtest_discover_tests(daemon_unit_test DISCOVERY_TIMEOUT 30)
 
 # The unit's hardening, measured by systemd itself; fails above an exposure of 2.0.

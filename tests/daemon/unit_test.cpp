@@ -1,7 +1,10 @@
 // magcald's pieces without a process: the config parser, the state-dir files and SessionStore's
 // reload of what a crash leaves behind. Real files in a temp dir.
 #include <gtest/gtest.h>
+
 #include <unistd.h>
+#include "temp_dir.hpp"
+#include "text_files.hpp"
 
 #include <atomic>
 #include <filesystem>
@@ -19,22 +22,11 @@
 #include "utc_time.hpp"
 
 namespace fs = std::filesystem;
+using magcal::testing::TempDir;
+using magcal::testing::write_text;
 using namespace magcal::daemon;
 
 namespace {
-
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    char pattern[] = "/tmp/magcald-unit-XXXXXX";
-    path = mkdtemp(pattern);
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
-
-void write_text(const fs::path& path, const std::string& text) {
-  std::ofstream(path, std::ios::binary) << text;
-}
 
 std::string read_text(const fs::path& path) {
   return storage::read_small_file(path).value_or("");
@@ -94,7 +86,7 @@ TEST(Options, BadFlagsAreNamed) {
 }
 
 TEST(Options, ConfigFileAppliesAndFlagsOverride) {
-  TempDir dir;
+  const TempDir dir("magcald-unit");
   const fs::path file = dir.path / "magcald.conf";
   write_text(file,
              "# comment\n\ndevice = /dev/ttyACM0  # trailing comment\nbaud = 9600\n"
@@ -107,7 +99,7 @@ TEST(Options, ConfigFileAppliesAndFlagsOverride) {
 }
 
 TEST(Options, ConfigFileErrorsNameFileAndLine) {
-  TempDir dir;
+  const TempDir dir("magcald-unit");
   const fs::path file = dir.path / "bad.conf";
   write_text(file, "device = sim\n\nbogus = 1\n");
   try {
@@ -132,7 +124,7 @@ TEST(Options, ConfigFileErrorsNameFileAndLine) {
 }
 
 TEST(Storage, SampleLinesRoundTripExactly) {
-  TempDir dir;
+  const TempDir dir("magcald-unit");
   const fs::path file = dir.path / "samples.csv";
   storage::SampleLog log;
   ASSERT_FALSE(log.open(file));
@@ -152,7 +144,7 @@ TEST(Storage, SampleLinesRoundTripExactly) {
 }
 
 TEST(Storage, TornLastLineIsDroppedAndCounted) {
-  TempDir dir;
+  const TempDir dir("magcald-unit");
   const fs::path file = dir.path / "samples.csv";
   write_text(file, "x,y,z\n1,2,3\n4,5,6\n7,8");
   const auto loaded = storage::read_samples_csv(file);
@@ -166,7 +158,7 @@ TEST(Storage, TornLastLineIsDroppedAndCounted) {
 }
 
 TEST(Storage, AtomicWriteReplacesAndLeavesNoTemp) {
-  TempDir dir;
+  const TempDir dir("magcald-unit");
   const fs::path file = dir.path / "session.json";
   ASSERT_FALSE(storage::write_file_atomic(file, "one"));
   ASSERT_FALSE(storage::write_file_atomic(file, "two"));
@@ -188,7 +180,7 @@ TEST(UtcTime, FormatsInUtcWhateverTheLocalZone) {
 }
 
 TEST(SessionStore, LimitsStopWithTheirReason) {
-  TempDir dir;
+  const TempDir dir("magcald-unit");
   SessionStore store(dir.path);
   store.load();
   StartRequest request;
@@ -216,7 +208,7 @@ TEST(SessionStore, LimitsStopWithTheirReason) {
 }
 
 TEST(SessionStore, ReloadRecoversCollectingSessionAndSetsAsideDamage) {
-  TempDir dir;
+  const TempDir dir("magcald-unit");
   std::string id;
   {
     SessionStore store(dir.path);
@@ -264,7 +256,7 @@ TEST(SessionStore, ReloadRecoversCollectingSessionAndSetsAsideDamage) {
 
 TEST(StateDir, LoadRecoversTheNewestCollectingSessionAndKeepsOnlyItsSamples) {
   // Files written by hand, as a crash leaves them, read by StateDir alone (no store, no lock).
-  TempDir dir;
+  const TempDir dir("magcald-unit");
   const fs::path older = dir.path / "sessions" / "20260101-100000-7";
   const fs::path newest = dir.path / "sessions" / "20260101-110000-3";
   fs::create_directories(older);
@@ -313,7 +305,7 @@ TEST(StateDir, LoadRecoversTheNewestCollectingSessionAndKeepsOnlyItsSamples) {
 }
 
 TEST(SessionStore, ConcurrentStartStopLeavesAtMostOneCollectingAndLosesNoSample) {
-  TempDir dir;
+  const TempDir dir("magcald-unit");
   SessionStore store(dir.path);
   store.load();
   std::atomic<bool> done{false};
@@ -358,7 +350,7 @@ TEST(SessionStore, ConcurrentStartStopLeavesAtMostOneCollectingAndLosesNoSample)
 }
 
 TEST(Storage, TornLastLineIsCutFromTheFileSoARestartDoesNotCountItAgain) {
-  TempDir dir;
+  const TempDir dir("magcald-unit");
   std::string id;
   {
     SessionStore store(dir.path);
@@ -384,7 +376,7 @@ TEST(Storage, TornLastLineIsCutFromTheFileSoARestartDoesNotCountItAgain) {
 }
 
 TEST(SessionStore, StatusStateAndSessionStateAlwaysAgree) {
-  TempDir dir;
+  const TempDir dir("magcald-unit");
   SessionStore store(dir.path);
   store.load();
   std::atomic<bool> done{false};
@@ -408,7 +400,7 @@ TEST(SessionStore, StatusStateAndSessionStateAlwaysAgree) {
 // A session dir whose counter is near 2^64 (made by hand, or planted) must neither wrap the
 // counter nor make an older session count as the newest after a restart.
 TEST(SessionStore, SessionsAreOrderedByTheirStartNotByAWrappingCounter) {
-  TempDir dir;
+  const TempDir dir("magcald-unit");
   const std::string planted = "20200101-000000-18446744073709551614";
   fs::create_directories(dir.path / "sessions" / planted);
   write_text(dir.path / "sessions" / planted / "session.json",
@@ -480,7 +472,7 @@ TEST(SampleChunks, ViewsCopyAcrossChunkBoundsAndOutliveGrowthAndClear) {
 }
 
 TEST(SessionStore, ASessionWithoutMaxSamplesStopsAtTheDefaultLimit) {
-  TempDir dir;
+  const TempDir dir("magcald-unit");
   {
     SessionStore store(dir.path);
     store.load();

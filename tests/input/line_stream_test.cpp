@@ -4,7 +4,6 @@
 // from the same lines.
 #include <sys/stat.h>
 #include <unistd.h>
-#include <zlib.h>
 
 #include <cstdio>
 #include <cstdlib>
@@ -17,26 +16,18 @@
 
 #include <gtest/gtest.h>
 
+#include "temp_dir.hpp"
+#include "text_files.hpp"
+
 #include "magcal/input/sample_file.hpp"
 
 namespace magcal::input {
 namespace {
 
 namespace fs = std::filesystem;
-
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    std::string pattern = (fs::temp_directory_path() / "magcal-input-XXXXXX").string();
-    path = ::mkdtemp(pattern.data());
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
-
-void write_text(const fs::path& path, const std::string& text) {
-  std::ofstream out(path, std::ios::binary);
-  out << text;
-}
+using magcal::testing::TempDir;
+using magcal::testing::write_gzip;
+using magcal::testing::write_text;
 
 // Lines of varying length (padding and comments between them), so the buffer's refills fall
 // inside lines, at line ends and inside comments. `bytes` is a lower bound on the text's size.
@@ -91,17 +82,11 @@ TEST(LineStream, EverySourceReadsAFileManyBuffersLongLikeStrtod) {
   const std::string text = varied_file(5 * kMaxLineBytes + 123);
   const std::vector<Eigen::Vector3d> expected = strtod_samples(text);
   ASSERT_GT(expected.size(), 20000u);  // ~30 bytes a line over five buffers
-  TempDir dir;
+  const TempDir dir("magcal-input");
   const fs::path plain = dir.path / "samples.csv";
   write_text(plain, text);
   const fs::path packed = dir.path / "samples.csv.gz";
-  {
-    gzFile out = gzopen(packed.c_str(), "wb");
-    ASSERT_NE(out, nullptr);
-    ASSERT_EQ(gzwrite(out, text.data(), static_cast<unsigned>(text.size())),
-              static_cast<int>(text.size()));
-    ASSERT_EQ(gzclose(out), Z_OK);
-  }
+  write_gzip(packed, text);
   std::istringstream stream(text);
   const SampleFileOptions options;
   for (const auto& [legend, file] :
@@ -122,7 +107,7 @@ TEST(LineStream, ShortReadsFromAPipeSplitNothingWrongly) {
   // reader sees whatever read() returns.
   const std::string text = "\xEF\xBB\xBF" + varied_file(3 * kMaxLineBytes);
   const std::vector<Eigen::Vector3d> expected = strtod_samples(text.substr(3));
-  TempDir dir;
+  const TempDir dir("magcal-input");
   const fs::path fifo = dir.path / "pipe";
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
   std::thread writer([&] {

@@ -2,7 +2,6 @@
 // kept. Table-driven: each row a file, and the scan must make of it what read_sample_path makes
 // (samples in order, counts, warnings, columns, errors), the samples through one buffer.
 #include <sys/stat.h>
-#include <zlib.h>
 
 #include <cstdio>
 #include <filesystem>
@@ -14,34 +13,18 @@
 
 #include <gtest/gtest.h>
 
+#include "temp_dir.hpp"
+#include "text_files.hpp"
+
 #include "magcal/input/sample_file.hpp"
 
 namespace magcal::input {
 namespace {
 
 namespace fs = std::filesystem;
-
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    std::string pattern = (fs::temp_directory_path() / "magcal-scan-XXXXXX").string();
-    path = ::mkdtemp(pattern.data());
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
-
-void write_text(const fs::path& path, const std::string& text) {
-  std::ofstream out(path, std::ios::binary);
-  out << text;
-}
-
-void write_gzip(const fs::path& path, const std::string& text) {
-  gzFile out = gzopen(path.c_str(), "wb");
-  ASSERT_NE(out, nullptr);
-  ASSERT_EQ(gzwrite(out, text.data(), static_cast<unsigned>(text.size())),
-            static_cast<int>(text.size()));
-  ASSERT_EQ(gzclose(out), Z_OK);
-}
+using magcal::testing::TempDir;
+using magcal::testing::write_gzip;
+using magcal::testing::write_text;
 
 // `count` sample lines under a header, every 97th line a comment, so the chunks' ends fall
 // anywhere among the lines.
@@ -100,7 +83,7 @@ TEST(SampleScan, HandsOnWhatReadSamplePathKeepsInOrderWithItsCounts) {
       {"many chunks, gzip", "long.csv.gz", long_file(2 * kScanChunkSamples + 5)},
       {"exactly one chunk", "one.csv", long_file(kScanChunkSamples)},
   };
-  TempDir dir;
+  const TempDir dir("magcal-scan");
   for (const ScanCase& c : cases) {
     SCOPED_TRACE(c.legend);
     const fs::path path = dir.path / c.name;
@@ -141,7 +124,7 @@ TEST(SampleScan, HandsOnWhatReadSamplePathKeepsInOrderWithItsCounts) {
 // The counts above are checked against read_sample_path; these pin a few to the numbers, so that
 // both cannot be wrong alike.
 TEST(SampleScan, CountsSamplesSkippedAndIgnoredLines) {
-  TempDir dir;
+  const TempDir dir("magcal-scan");
   const fs::path path = dir.path / "mixed.txt";
   write_text(path, "Fs,50\nmx my mz\n1 2 3\n4 abc 6\n7 8 9\nCal1:1,2,3\n");
   const Scanned scanned = scan(path, SampleFileOptions{{}, true});
@@ -153,7 +136,7 @@ TEST(SampleScan, CountsSamplesSkippedAndIgnoredLines) {
 
 // The same message and line as read_sample_path's, for each way a file can be wrong.
 TEST(SampleScan, ThrowsTheErrorsReadSamplePathThrows) {
-  TempDir dir;
+  const TempDir dir("magcal-scan");
   const auto message_of =
       [](const auto& read) -> std::optional<std::pair<std::size_t, std::string>> {
     try {
@@ -198,7 +181,7 @@ TEST(SampleScan, ThrowsTheErrorsReadSamplePathThrows) {
 }
 
 TEST(SampleScan, LetsThroughWhatTheSinkThrowsAndStopsThere) {
-  TempDir dir;
+  const TempDir dir("magcal-scan");
   const fs::path path = dir.path / "long.csv";
   write_text(path, long_file(3 * kScanChunkSamples));
   std::size_t chunks = 0;
@@ -213,7 +196,7 @@ TEST(SampleScan, LetsThroughWhatTheSinkThrowsAndStopsThere) {
 // The identity a reader of several scans checks: the same while the file stays as it was, and
 // another once it is appended to or replaced.
 TEST(SampleScan, TheFilesIdentityStaysUntilTheFileChanges) {
-  TempDir dir;
+  const TempDir dir("magcal-scan");
   for (const char* name : {"samples.txt", "samples.txt.gz"}) {
     SCOPED_TRACE(name);
     const fs::path path = dir.path / name;

@@ -9,8 +9,8 @@ gtest_discover_tests(report_test)
 
 # Runs the real `magcal` binary on real files.
 add_executable(fit_command_test fit_command_test.cpp)
-target_link_libraries(fit_command_test
-  PRIVATE magcal_report GTest::gtest_main nlohmann_json::nlohmann_json magcal_warnings)
+target_link_libraries(fit_command_test PRIVATE magcal_report magcal_test_files GTest::gtest_main
+  nlohmann_json::nlohmann_json magcal_warnings)
 target_compile_definitions(fit_command_test PRIVATE
   MAGCAL_TESTDATA_DIR="${PROJECT_SOURCE_DIR}/testdata"
   MAGCAL_PATH="$<TARGET_FILE:magcal>"
@@ -19,10 +19,9 @@ add_dependencies(fit_command_test magcal)
 gtest_discover_tests(fit_command_test)
 
 # FileSamples (programs/file_samples.hpp) against files changed under it.
-find_package(ZLIB REQUIRED)  # writes the gzip files it reads
 add_executable(file_samples_test file_samples_test.cpp)
 target_link_libraries(file_samples_test
-  PRIVATE magcal_file_samples GTest::gtest_main ZLIB::ZLIB magcal_warnings)
+  PRIVATE magcal_file_samples magcal_test_files GTest::gtest_main magcal_warnings)
 gtest_discover_tests(file_samples_test)
 
 # The autopilot exports applied the way ArduPilot's and PX4's sources apply them, to raw

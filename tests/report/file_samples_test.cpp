@@ -2,7 +2,6 @@
 // hands on the samples read_sample_path keeps; a file that is not the same between passes (or
 // during one) is an input error, never other samples handed to the fit.
 #include <sys/stat.h>
-#include <zlib.h>
 
 #include <cstdio>
 #include <cstdlib>
@@ -15,6 +14,9 @@
 
 #include <gtest/gtest.h>
 
+#include "temp_dir.hpp"
+#include "text_files.hpp"
+
 #include "file_samples.hpp"
 #include "input_error.hpp"
 #include "magcal/input/sample_file.hpp"
@@ -23,32 +25,13 @@ namespace magcal::programs {
 namespace {
 
 namespace fs = std::filesystem;
-
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    std::string pattern = (fs::temp_directory_path() / "magcal-file-samples-XXXXXX").string();
-    path = ::mkdtemp(pattern.data());
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
-
-void write_text(const fs::path& path, const std::string& text) {
-  std::ofstream out(path, std::ios::binary);
-  out << text;
-}
+using magcal::testing::TempDir;
+using magcal::testing::write_gzip;
+using magcal::testing::write_text;
 
 void append_text(const fs::path& path, const std::string& text) {
   std::ofstream out(path, std::ios::binary | std::ios::app);
   out << text;
-}
-
-void write_gzip(const fs::path& path, const std::string& text) {
-  gzFile out = gzopen(path.c_str(), "wb");
-  ASSERT_NE(out, nullptr);
-  ASSERT_EQ(gzwrite(out, text.data(), static_cast<unsigned>(text.size())),
-            static_cast<int>(text.size()));
-  ASSERT_EQ(gzclose(out), Z_OK);
 }
 
 // `count` sample lines.
@@ -91,7 +74,7 @@ std::string pass_error(const FileSamples& source, Collect& visitor) {
 }
 
 TEST(FileSamples, EveryPassHandsOnTheSamplesReadSamplePathKeeps) {
-  TempDir dir;
+  const TempDir dir("magcal-file-samples");
   const std::string text = sample_lines(kManyChunks) + "1,abc,3\n";  // one bad line, skipped
   const fs::path plain = dir.path / "samples.csv";
   write_text(plain, text);
@@ -117,7 +100,7 @@ TEST(FileSamples, EveryPassHandsOnTheSamplesReadSamplePathKeeps) {
 }
 
 TEST(FileSamples, APipeIsRefusedBeforeItIsRead) {
-  TempDir dir;
+  const TempDir dir("magcal-file-samples");
   const fs::path fifo = dir.path / "samples.fifo";
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
   try {
@@ -130,7 +113,7 @@ TEST(FileSamples, APipeIsRefusedBeforeItIsRead) {
 }
 
 TEST(FileSamples, TheFirstReadThrowsWhatReadSamplePathThrows) {
-  TempDir dir;
+  const TempDir dir("magcal-file-samples");
   const fs::path path = dir.path / "junk.txt";
   write_text(path, "1 2 3\n4 abc 6\n");
   EXPECT_THROW(FileSamples(path.string(), {}), input::SampleFileError);
@@ -155,7 +138,7 @@ TEST(FileSamples, AFileChangedBetweenPassesIsAnInputErrorNamingIt) {
        }},
       {"removed", [](const fs::path& p) { fs::remove(p); }},
   };
-  TempDir dir;
+  const TempDir dir("magcal-file-samples");
   for (const ChangeCase& c : cases) {
     SCOPED_TRACE(c.legend);
     const fs::path path = dir.path / "samples.csv";
@@ -174,7 +157,7 @@ TEST(FileSamples, AFileChangedBetweenPassesIsAnInputErrorNamingIt) {
 // What a pass that runs while the file is written to must not do: finish as if nothing happened,
 // or hand the fit more samples than size().
 TEST(FileSamples, AFileAppendedToDuringAPassIsAnInputError) {
-  TempDir dir;
+  const TempDir dir("magcal-file-samples");
   const fs::path path = dir.path / "samples.csv";
   write_text(path, sample_lines(kManyChunks));
   const FileSamples source(path.string(), {});
@@ -196,7 +179,7 @@ TEST(FileSamples, AFileAppendedToDuringAPassIsAnInputError) {
 }
 
 TEST(FileSamples, WhatTheVisitorThrowsGoesThrough) {
-  TempDir dir;
+  const TempDir dir("magcal-file-samples");
   const fs::path path = dir.path / "samples.csv";
   write_text(path, sample_lines(kManyChunks));
   const FileSamples source(path.string(), {});

@@ -23,6 +23,7 @@
 #include <nlohmann/json.hpp>
 
 #include "magcal/report/report.hpp"
+#include "text_files.hpp"
 
 namespace {
 
@@ -192,8 +193,7 @@ TEST_F(FitCommand, ACorruptGzipFileIsAnInputError) {
 // A download or copy cut off half way: an input error, not a fit of the first half.
 TEST_F(FitCommand, ACutShortGzipFileIsAnInputError) {
   const fs::path whole = dir_ / "whole.txt.gz";
-  const std::string compress = "gzip -c '" + std::string(kBazhin) + "' > '" + whole.string() + "'";
-  ASSERT_EQ(std::system(compress.c_str()), 0);
+  magcal::testing::write_gzip(whole, slurp(kBazhin));
   ASSERT_EQ(run({whole.string()}).exit_status, 0);
   const fs::path cut = dir_ / "cut.txt.gz";
   fs::copy_file(whole, cut);

@@ -10,5 +10,7 @@ namespace magcal::testing {
 std::string read_text(const std::filesystem::path& path);
 // Replaces the file's contents with `text`.
 void write_text(const std::filesystem::path& path, const std::string& text);
+// Replaces the file's contents with `text` gzip-compressed (what `magcal fit FILE.gz` reads).
+void write_gzip(const std::filesystem::path& path, const std::string& text);
 
 }  // namespace magcal::testing
