@@ -77,5 +77,10 @@ for n in 100000 1000000; do
       -v c="$(median <"$work/magcal-$n.cpu")" -v d="$(median <"$work/$peer-$n.cpu")" \
       -v r="$(median <"$work/ratio-$peer-$n")" \
       'BEGIN {printf "magcal / %s: wall %.3f (median of the rounds\x27 ratios %.3f), cpu %.3f\n", p, a / b, r, c / d}'
+    # task-clock in ms: the only figure finer than /usr/bin/time's 10 ms steps at 1e5 lines.
+    if [[ -n "$perf" ]]; then
+      awk -v p="$peer" -v a="$(median <"$work/magcal-$n.task")" -v b="$(median <"$work/$peer-$n.task")" \
+        'BEGIN {printf "magcal / %s: task-clock %.3f\n", p, a / b}'
+    fi
   done
 done
