@@ -795,15 +795,13 @@ std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model 
                                                            " is not a finite number (NaN or Inf)"};
     }
   }
+  // No spread to scale the samples by, or none that is a finite number.
+  const FitRefusal one_point{RefusalCode::degenerate_geometry, "all samples are the same point"};
   const Scaling s = scaling_of(samples, total);
-  if (!(s.scale > 0) || !std::isfinite(s.scale)) {
-    return FitRefusal{RefusalCode::degenerate_geometry, "all samples are the same point"};
-  }
+  if (!(s.scale > 0) || !std::isfinite(s.scale)) return one_point;
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
   StartingMoments moments = starting_moments(samples, s, &covariance);
-  if (!covariance.allFinite()) {
-    return FitRefusal{RefusalCode::degenerate_geometry, "all samples are the same point"};
-  }
+  if (!covariance.allFinite()) return one_point;
   if (start != nullptr) *start = std::move(moments);
   const Eigen::Vector3d spread = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(covariance)
                                      .eigenvalues()
