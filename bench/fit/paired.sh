@@ -24,12 +24,13 @@ perf=$(command -v perf || true)
 
 names=(magcal numpy plainc)
 [[ -n "$old" ]] && names+=(magcal-old)
+# Sets `cmd` to the command line of program `name` on `file` (an array: paths may hold spaces).
 command_of() {  # name file
   case $1 in
-    magcal) echo "$magcal fit $2" ;;
-    magcal-old) echo "$old fit $2" ;;
-    numpy) echo "$py $here/li_griffiths.py $2" ;;
-    plainc) echo "$work/plain_lsq $2" ;;
+    magcal) cmd=("$magcal" fit "$2") ;;
+    magcal-old) cmd=("$old" fit "$2") ;;
+    numpy) cmd=("$py" "$here/li_griffiths.py" "$2") ;;
+    plainc) cmd=("$work/plain_lsq" "$2") ;;
   esac
 }
 
@@ -38,19 +39,22 @@ median() { sort -g | awk '{v[NR] = $1} END {print (NR % 2) ? v[(NR + 1) / 2] : (
 for n in 100000 1000000; do
   file=$work/samples-$n.txt
   "$py" "$here/make_samples.py" "$n" "$file"
-  for name in "${names[@]}"; do $(command_of "$name" "$file") >/dev/null; done  # warm the cache
+  for name in "${names[@]}"; do  # warm the cache
+    command_of "$name" "$file"
+    "${cmd[@]}" >/dev/null
+  done
   load_before=$(cut -d' ' -f1-3 /proc/loadavg)
   for ((round = 0; round < rounds; round++)); do
     count=${#names[@]}
     for ((k = 0; k < count; k++)); do
       name=${names[$(((round + k) % count))]}
-      # shellcheck disable=SC2046
+      command_of "$name" "$file"
       if [[ -n "$perf" ]]; then
         "$perf" stat -x, -e task-clock -o "$work/p" -- \
-          /usr/bin/time -f "%e %U %S %M" -o "$work/t" $(command_of "$name" "$file") >/dev/null
+          /usr/bin/time -f "%e %U %S %M" -o "$work/t" "${cmd[@]}" >/dev/null
         awk -F, '/task-clock/ {print $1}' "$work/p" >>"$work/$name-$n.task"
       else
-        /usr/bin/time -f "%e %U %S %M" -o "$work/t" $(command_of "$name" "$file") >/dev/null
+        /usr/bin/time -f "%e %U %S %M" -o "$work/t" "${cmd[@]}" >/dev/null
       fi
       read -r wall user sys rss <"$work/t"
       echo "$wall" >>"$work/$name-$n.wall"
