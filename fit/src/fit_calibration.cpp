@@ -778,6 +778,41 @@ void widen_by_model_choice(Candidate& simpler, const FitResult& reference) {
 
 namespace {
 
+// The magnitudes the fit takes. Magnetometer data is within 1e-5 (tesla) to 1e5 (nT) in any
+// unit; the fit's quartic moments and its reports stay finite from a spread of ~1e-50 to values
+// of ~1e50 (measured on a 300-count sphere scaled by powers of ten), so 1e20 to spare each way.
+constexpr double kSmallestScale = 1e-30;
+constexpr double kLargestMagnitude = 1e30;
+
+bool in_range(const Scaling& s) {
+  return s.scale >= kSmallestScale && s.scale <= kLargestMagnitude &&
+         s.center.cwiseAbs().maxCoeff() <= kLargestMagnitude;
+}
+
+// Why finite samples have no usable scale: all the same point, or magnitudes the fit cannot
+// take, which other units bring into range.
+FitRefusal out_of_range(const SamplePasses& samples) {
+  Eigen::Vector3d first = Eigen::Vector3d::Zero();
+  bool all_same = true;
+  double largest = 0;
+  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+    if (i == 0) first = m;
+    all_same = all_same && m == first;
+    largest = std::max(largest, m.cwiseAbs().maxCoeff());
+  });
+  if (all_same) return {RefusalCode::degenerate_geometry, "all samples are the same point"};
+  char value[32];
+  std::snprintf(value, sizeof value, "%.3g", largest);
+  if (largest > kLargestMagnitude) {
+    return {RefusalCode::degenerate_geometry,
+            std::string("the samples are too large to fit (largest |value| ") + value +
+                ", the fit takes up to 1e30): give them in smaller units"};
+  }
+  return {RefusalCode::degenerate_geometry,
+          std::string("the samples lie too close together to fit (largest |value| ") + value +
+              ", the fit needs a spread of at least 1e-30): give them in larger units"};
+}
+
 // check_input, also handing out the scaling and the starting moments it computed along the
 // way (its passes over the samples are the fit's first three) when `start` is not null.
 std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model model,
@@ -795,13 +830,11 @@ std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model 
                                                            " is not a finite number (NaN or Inf)"};
     }
   }
-  // No spread to scale the samples by, or none that is a finite number.
-  const FitRefusal one_point{RefusalCode::degenerate_geometry, "all samples are the same point"};
   const Scaling s = scaling_of(samples, total);
-  if (!(s.scale > 0) || !std::isfinite(s.scale)) return one_point;
+  if (!in_range(s)) return out_of_range(samples);
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
   StartingMoments moments = starting_moments(samples, s, &covariance);
-  if (!covariance.allFinite()) return one_point;
+  if (!covariance.allFinite()) return out_of_range(samples);
   if (start != nullptr) *start = std::move(moments);
   const Eigen::Vector3d spread = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(covariance)
                                      .eigenvalues()

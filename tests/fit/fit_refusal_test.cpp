@@ -79,6 +79,29 @@ TEST(Refusal, AllTheSamePoint) {
   expect_refusal(fit_calibration(same, FitOptions{}), "DEGENERATE_GEOMETRY", "same point");
 }
 
+// Samples out of the magnitudes the fit takes (a spread of 1e-30 to values of 1e30) are no
+// single point and no numerical failure: the refusal says so and that other units help. Just
+// inside those bounds the same sphere is calibrated.
+TEST(Refusal, MagnitudesOutOfRangeSaySoAndNameTheUnits) {
+  const auto sphere = generate_samples(Truth{}, 200, 1.0, 3);
+  const auto scaled = [&sphere](double factor) {
+    std::vector<Eigen::Vector3d> out;
+    for (const Eigen::Vector3d& m : sphere) out.push_back(m * factor);
+    return out;
+  };
+  for (double factor : {1e305, 1e200, 1e40}) {
+    expect_refusal(fit_calibration(scaled(factor), FitOptions{}), "DEGENERATE_GEOMETRY",
+                   "give them in smaller units");
+  }
+  for (double factor : {1e-300, 1e-160, 1e-40}) {
+    expect_refusal(fit_calibration(scaled(factor), FitOptions{}), "DEGENERATE_GEOMETRY",
+                   "give them in larger units");
+  }
+  for (double factor : {1e-25, 1e25}) {
+    EXPECT_TRUE(fit_calibration(scaled(factor), FitOptions{}).ok()) << factor;
+  }
+}
+
 TEST(Refusal, HyperboloidIsNotAnEllipsoid) {
   // x^2 + y^2 - z^2 = 1: a quadric, but no ellipsoid.
   std::vector<Eigen::Vector3d> hyperboloid;
