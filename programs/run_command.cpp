@@ -1,9 +1,10 @@
 // `magcal run --daemon URL [options]`: the rig client. Starts a session on magcald, shows its
 // progress, stops on the condition or the timeout, fits, optionally verifies on a second
 // rotation, writes an export, prints the result JSON.
-// Exit status: 0 pass, 3 fail (acceptance), 1 could not fit or verify, 2 error (or Ctrl-C, after
-// the session was stopped). With --until-pass, a unit that fails or cannot be fitted is turned
-// again, up to --attempts times; the status is the last attempt's.
+// Exit status: 0 pass, 3 fail (acceptance; with no limits set, a poor verdict), 1 could not fit
+// or verify, 2 error (or Ctrl-C, after the session was stopped). With --until-pass, a unit that
+// fails or cannot be fitted is turned again, up to --attempts times; the status is the last
+// attempt's.
 #include <signal.h>
 #include <unistd.h>
 
@@ -38,9 +39,9 @@ constexpr const char* kRunAbout =
     "Runs one unit on a rig: starts a session on magcald, shows progress, stops when coverage\n"
     "reaches --until-coverage (or at --timeout), fits, optionally verifies on a second\n"
     "rotation, writes an export and prints the result JSON (the verification JSON with\n"
-    "--verify). Exit status: 0 pass, 3 fail (the result's acceptance), 1 could not fit or\n"
-    "verify, 2 error; Ctrl-C stops the session and exits 2. With --until-pass the status is\n"
-    "the last attempt's.\n";
+    "--verify). Exit status: 0 pass, 3 fail (the result's acceptance; with no acceptance\n"
+    "limits set, the fit's verdict poor), 1 could not fit or verify, 2 error; Ctrl-C stops the\n"
+    "session and exits 2. With --until-pass the status is the last attempt's.\n";
 
 // Set by SIGINT/SIGTERM; the wait loop notices it within one poll.
 std::atomic<bool> g_interrupted{false};
@@ -177,6 +178,11 @@ void collect(DaemonClient& daemon, const RunOptions& options, const char* what) 
     if (!collecting) break;  // stopped by the daemon (coverage reached, or a limit)
     if (g_interrupted || now >= deadline) {
       daemon.request("POST", "/stop");
+      if (!g_interrupted)  // said even with --quiet: the fit that follows has less to go on
+        std::fprintf(stderr,
+                     "magcal run: %s: the timeout (%g s) stopped the rotation with coverage at %.3f, "
+                     "short of --until-coverage %g\n",
+                     what, options.timeout_s, coverage, options.until_coverage);
       break;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(200));  // poll period of the bar
@@ -190,9 +196,21 @@ struct Attempt {
   json reply;         // the result, verification or refusal JSON
 };
 
-// Names the failing checks on stderr; true when the reply passed (or was not judged).
-bool report_acceptance(const json& reply) {
-  if (!reply.contains("acceptance") || reply["acceptance"].value("pass", false)) return true;
+// Names the failing checks on stderr; true when the reply passed. Without acceptance limits
+// (none in magcald's config or --fit-body) a fit passes unless its own verdict is poor: a rig
+// script that sets no limits must not pass a unit the fit itself calls poor.
+bool report_acceptance(const json& reply, const json& fit) {
+  if (!reply.contains("acceptance")) {
+    const json quality = fit.value("quality", json::object());
+    if (quality.value("verdict", std::string()) != "poor") return true;
+    std::string why;
+    for (const json& issue : quality.value("issues", json::array()))
+      why += (why.empty() ? "" : "; ") + issue.value("message", issue.value("code", "?"));
+    std::fprintf(stderr, "magcal run: the fit's verdict is poor (no acceptance limits set): %s\n",
+                 why.c_str());
+    return false;
+  }
+  if (reply["acceptance"].value("pass", false)) return true;
   for (const json& check : reply["acceptance"]["checks"])
     if (!check.value("pass", false))
       std::fprintf(stderr, "magcal run: acceptance failed: %s (value %s, limit %s)\n",
@@ -206,12 +224,13 @@ bool report_acceptance(const json& reply) {
 Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
   collect(daemon, options, "rotation 1");
   int status = 0;
-  json result = daemon.request_json("POST", "/fit", options.fit_body, &status);
+  const json fit = daemon.request_json("POST", "/fit", options.fit_body, &status);
   if (status == 422) {
-    std::fprintf(stderr, "magcal run: cannot calibrate: %s\n", error_text(result).c_str());
-    return {1, result};
+    std::fprintf(stderr, "magcal run: cannot calibrate: %s\n", error_text(fit).c_str());
+    return {1, fit};
   }
-  if (status != 200) throw Failure{2, "POST /fit: " + error_text(result)};
+  if (status != 200) throw Failure{2, "POST /fit: " + error_text(fit)};
+  json result = fit;
   if (options.export_format) {
     const auto [code, text] = daemon.request("GET", "/result?format=" + *options.export_format);
     if (code != 200) throw Failure{2, "GET /result: HTTP " + std::to_string(code)};
@@ -230,7 +249,7 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
     }
     if (status != 200) throw Failure{2, "POST /verify: " + error_text(result)};
   }
-  return {report_acceptance(result) ? 0 : 3, result};
+  return {report_acceptance(result, fit) ? 0 : 3, result};
 }
 
 int run(int argc, char** argv) {
@@ -256,7 +275,7 @@ int run(int argc, char** argv) {
       if (options.until_pass && !last.reply.contains("acceptance"))
         std::fprintf(stderr,
                      "magcal run: warning: no acceptance limits (none in magcald's config or "
-                     "--fit-body): --until-pass took the first fit\n");
+                     "--fit-body): --until-pass took the first fit not judged poor\n");
       break;
     }
     if (n < attempts && !options.quiet)

@@ -247,6 +247,31 @@ TEST_F(Rig, MagcalRunExitsThreeWhenTheUnitFailsAndNamesTheCheck) {
   EXPECT_EQ(daemon->status()["state"], "stopped");
 }
 
+// No acceptance limits anywhere: the fit's own verdict decides, so a small cap (verdict poor)
+// is no pass; a full rotation (good or marginal) still is. The timeout that cut the rotation
+// short is said, --quiet or not.
+TEST_F(Rig, MagcalRunWithoutLimitsFailsAPoorVerdictAndSaysTheTimeoutCutTheRotation) {
+  write_text(config(), "");
+  auto capped = rig_daemon("sim:rate=500,seed=24,cap=30", config());
+  const auto poor =
+      run(rig_run(*capped, {"--until-coverage", "0.9", "--timeout", "3", "--quiet"}), dir_.path());
+  EXPECT_EQ(poor.exit_code, 3) << poor.err;
+  const json result = json::parse(poor.out);
+  EXPECT_FALSE(result.contains("acceptance"));
+  EXPECT_EQ(result["quality"]["verdict"], "poor");
+  EXPECT_NE(poor.err.find("verdict is poor (no acceptance limits set)"), std::string::npos)
+      << poor.err;
+  EXPECT_NE(poor.err.find("the timeout (3 s) stopped the rotation"), std::string::npos)
+      << poor.err;
+  capped.reset();
+
+  auto full = rig_daemon("sim:rate=500,seed=25", config(), dir_.path() / "full-state");
+  const auto healthy = run(
+      rig_run(*full, {"--until-coverage", "0.8", "--timeout", "60", "--quiet"}), dir_.path());
+  EXPECT_EQ(healthy.exit_code, 0) << healthy.err;
+  EXPECT_NE(json::parse(healthy.out)["quality"]["verdict"], "poor");
+}
+
 TEST_F(Rig, MagcalRunExitsOneWhenTheSamplesCannotBeFittedAndTwoWithoutADaemon) {
   auto daemon = rig_daemon("sim:rate=2,seed=23", config());
   const auto r = run(rig_run(*daemon, {"--timeout", "0.5", "--quiet"}), dir_.path());
