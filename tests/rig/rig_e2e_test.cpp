@@ -243,7 +243,7 @@ TEST_F(Rig, MagcalRunExitsThreeWhenTheUnitFailsAndNamesTheCheck) {
       run(rig_run(*daemon, {"--until-coverage", "0.9", "--timeout", "4", "--quiet"}), dir_.path());
   EXPECT_EQ(r.exit_code, 3) << r.err;
   EXPECT_NE(r.err.find("coverage_min"), std::string::npos) << r.err;
-  EXPECT_EQ(r.err.find("coverage 0"), std::string::npos);  // --quiet
+  EXPECT_EQ(r.err.find(" samples "), std::string::npos);  // --quiet: no progress lines
   EXPECT_EQ(daemon->status()["state"], "stopped");
 }
 
@@ -261,13 +261,12 @@ TEST_F(Rig, MagcalRunWithoutLimitsFailsAPoorVerdictAndSaysTheTimeoutCutTheRotati
   EXPECT_EQ(result["quality"]["verdict"], "poor");
   EXPECT_NE(poor.err.find("verdict is poor (no acceptance limits set)"), std::string::npos)
       << poor.err;
-  EXPECT_NE(poor.err.find("the timeout (3 s) stopped the rotation"), std::string::npos)
-      << poor.err;
+  EXPECT_NE(poor.err.find("the timeout (3 s) stopped the rotation"), std::string::npos) << poor.err;
   capped.reset();
 
   auto full = rig_daemon("sim:rate=500,seed=25", config(), dir_.path() / "full-state");
-  const auto healthy = run(
-      rig_run(*full, {"--until-coverage", "0.8", "--timeout", "60", "--quiet"}), dir_.path());
+  const auto healthy =
+      run(rig_run(*full, {"--until-coverage", "0.8", "--timeout", "60", "--quiet"}), dir_.path());
   EXPECT_EQ(healthy.exit_code, 0) << healthy.err;
   EXPECT_NE(json::parse(healthy.out)["quality"]["verdict"], "poor");
 }
