@@ -340,8 +340,9 @@ std::string form_note(const StoredCalibration& cal, const PhysicalCalibration& p
 std::string render_c(const StoredCalibration& cal, const json& result) {
   std::string out = "/*\n";
   out += header_comment(cal, result, " * ");
-  out += " * Units: mag_b and m in " + unit_phrase(cal.units) +
-         "; mag_K unitless. Axes: the chip's datasheet axes.\n";
+  // K carries the input's unit: the same field fitted in gauss and in uT gives K 100 x apart.
+  out += " * Units: mag_b and m in " + unit_phrase(cal.units) + "; mag_K per that unit (|c| ~ " +
+         number_text(cal.target_field) + ").\n * Axes: the chip's datasheet axes.\n";
   out += " * Form " + cal.form +
          (cal.form == "upper" ? " (upper-triangular K: it also rotates the field; the autopilot\n"
                                 " * exports use the symmetric K of the same ellipsoid instead).\n"

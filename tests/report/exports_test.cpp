@@ -308,7 +308,9 @@ TEST(CExport, HoldsKAndBAsFloatInitialisersAndSaysHowToApplyThem) {
                       "    {0.0f, 0.00404f, -0.000113f},\n    {0.0f, 0.0f, 0.00477f},\n};"),
             std::string::npos)
       << text;
-  EXPECT_NE(text.find("Units: mag_b and m in raw counts"), std::string::npos) << text;
+  EXPECT_NE(text.find("Units: mag_b and m in raw counts; mag_K per that unit (|c| ~ 1.0)"),
+            std::string::npos)
+      << text;
   EXPECT_NE(text.find("Form upper"), std::string::npos) << text;
 }
 
