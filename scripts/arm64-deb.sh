@@ -9,8 +9,8 @@
 #   - every library each program NEEDS, and its loader, is a file of a Depends package in the
 #     sysroot's database;
 #   - its man pages (help2man, which ran the arm64 programs under qemu) equal the amd64 ones;
-#   - the packaged magcald, magcal, magcal-client (through `magcal run`) and magcal-sim answer
-#     --help and --version under qemu with the sysroot.
+#   - the packaged magcald, magcal, magcal-client (itself and through `magcal run`) and
+#     magcal-sim answer --help and --version under qemu with the sysroot.
 # The amd64 .deb is the systemd stage's (cached in build/ci/tests/systemd), or made here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -88,6 +88,12 @@ for program in "$bin/magcald" "$bin/magcal" "$bin/magcal-sim"; do
 done
 # magcal execs magcal-client from the package's libexec: the one program linking cpp-httplib.
 run "$bin/magcal" run --help >/dev/null || fail "magcal run --help (magcal-client) failed under qemu"
+client=$(find "$unpacked/arm64" -name magcal-client -type f | head -n1)
+[[ -n $client ]] || fail "no magcal-client in the arm64 package"
+version=$(run "$client" --version) || fail "magcal-client --version failed under qemu"
+[[ $version == *"$(dpkg-deb -f "$deb" Version)"* ]] ||
+  fail "magcal-client --version says '$version', the package is $(dpkg-deb -f "$deb" Version)"
+run "$client" --help >/dev/null || fail "magcal-client --help failed under qemu"
 
 echo "arm64-deb: Architecture arm64, ${#elves[@]} AArch64 ELF files, Depends as amd64's:" \
   "$(echo "$depends" | xargs); every NEEDED library in a Depends package; man pages as amd64's;" \
