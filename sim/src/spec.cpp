@@ -197,7 +197,8 @@ const std::vector<cli::Option<SimSettings>>& sim_option_table() {
          if (!chip) fail("is not one of " + protocol::chip_names());
          s.options.chip = *chip;
        }},
-      {{"gain", "CODE", "1", "gain setting sent in binary frames, 0..255"},
+      {{"gain", "CODE", "1",
+        "the chip's gain code, sent in binary frames (hmc5883l: CRB GN 0..7; qmc5883l: RNG 0..1)"},
        [](S& s, V v) {
          const std::uint64_t code = whole_number(v);
          if (code > 255) fail("is not a gain code 0..255");
