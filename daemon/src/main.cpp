@@ -216,8 +216,9 @@ int run(const Options& options, const std::vector<std::string>& args) {
       return kExitFailure;
     }
     device_config.path = sim->slave_path();
-    log::info("simulated bridge on " + sim->slave_path() + " at " +
-              std::to_string(sim_options.rate_hz) + " Hz");
+    char rate[32];
+    std::snprintf(rate, sizeof rate, "%g", sim_options.rate_hz);
+    log::info("simulated bridge on " + sim->slave_path() + " at " + rate + " Hz");
   }
 
   DeviceReader device(io, device_config, store);
