@@ -67,7 +67,8 @@ Reply DaemonService::start_session(const json& body) {
       return *error;
     if (body.contains("label") && !body["label"].is_null()) {
       if (!body["label"].is_string() || body["label"].get<std::string>().size() > 200)
-        return error_reply(400, "BAD_REQUEST", "label must be a string of at most 200 characters");
+        return error_reply(400, "BAD_REQUEST",
+                           "label must be a string of at most 200 bytes (UTF-8)");
       request.label = body["label"].get<std::string>();
     }
     if (body.contains("max_samples") && !body["max_samples"].is_null()) {
