@@ -179,10 +179,11 @@ void collect(DaemonClient& daemon, const RunOptions& options, const char* what) 
     if (g_interrupted || now >= deadline) {
       daemon.request("POST", "/stop");
       if (!g_interrupted)  // said even with --quiet: the fit that follows has less to go on
-        std::fprintf(stderr,
-                     "magcal run: %s: the timeout (%g s) stopped the rotation with coverage at %.3f, "
-                     "short of --until-coverage %g\n",
-                     what, options.timeout_s, coverage, options.until_coverage);
+        std::fprintf(
+            stderr,
+            "magcal run: %s: the timeout (%g s) stopped the rotation with coverage at %.3f, "
+            "short of --until-coverage %g\n",
+            what, options.timeout_s, coverage, options.until_coverage);
       break;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(200));  // poll period of the bar
