@@ -813,6 +813,25 @@ FitRefusal out_of_range(const SamplePasses& samples) {
               ", the fit needs a spread of at least 1e-30): give them in larger units"};
 }
 
+// When the flat direction of degenerate samples is a sensor axis, the reading of that axis
+// hardly changed: the sensor was turned about that axis only, or the axis is dead or stuck (a
+// plane refusal alone would send the operator to turn a broken sensor again). `covariance` is
+// the scatter of the scaled samples, `widest` the sqrt of its largest eigenvalue.
+std::string flat_axes_note(const Eigen::Matrix3d& covariance, double widest) {
+  std::string axes;
+  int count = 0;
+  for (int i = 0; i < 3; ++i) {
+    if (std::sqrt(std::max(covariance(i, i), 0.0)) >= kDegenerateSpreadRatio * widest) continue;
+    axes += std::string(count++ == 0 ? "" : " and ") + "xyz"[i];
+  }
+  if (count == 0) return {};
+  return ", and the " + axes +
+         (count == 1 ? " reading hardly changes: if the sensor was not turned about that axis "
+                       "only, the axis may be dead or stuck (a self-test tells)"
+                     : " readings hardly change: those axes may be dead or stuck (a self-test "
+                       "tells)");
+}
+
 // check_input, also handing out the scaling and the starting moments it computed along the
 // way (its passes over the samples are the fit's first three) when `start` is not null.
 std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model model,
@@ -842,11 +861,13 @@ std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model 
                                      .cwiseSqrt();
   if (spread(1) < kDegenerateSpreadRatio * spread(2)) {
     return FitRefusal{RefusalCode::degenerate_geometry,
-                      "all samples lie on a line: turn the sensor through many orientations"};
+                      "all samples lie on a line" + flat_axes_note(covariance, spread(2)) +
+                          ": turn the sensor through many orientations"};
   }
   if (spread(0) < kDegenerateSpreadRatio * spread(2)) {
     return FitRefusal{RefusalCode::degenerate_geometry,
-                      "all samples lie in a plane: turn the sensor about more than one axis"};
+                      "all samples lie in a plane" + flat_axes_note(covariance, spread(2)) +
+                          ": turn the sensor about more than one axis"};
   }
   return std::nullopt;
 }

@@ -72,6 +72,21 @@ TEST(Refusal, Coplanar) {
     plane.push_back(Eigen::Vector3d(-60, 200, 30) + 250 * std::cos(a) * u + 210 * std::sin(a) * v);
   }
   expect_refusal(fit_calibration(plane, FitOptions{}), "DEGENERATE_GEOMETRY", "plane");
+  EXPECT_EQ(fit_calibration(plane, FitOptions{}).refusal->message.find("reading"),
+            std::string::npos);
+}
+
+// A dead y axis reads a constant: the samples lie in the plane y = const, and the refusal names
+// the axis instead of only asking for more turning. A plane that is no axis plane names none.
+TEST(Refusal, APlaneAlongASensorAxisNamesTheAxis) {
+  auto samples = generate_samples(Truth{}, 300, 1.0, 4);
+  for (Eigen::Vector3d& m : samples) m.y() = 17;
+  FitOptions options;
+  expect_refusal(fit_calibration(samples, options), "DEGENERATE_GEOMETRY",
+                 "in a plane, and the y reading hardly changes");
+  for (Eigen::Vector3d& m : samples) m.x() = -40;
+  expect_refusal(fit_calibration(samples, options), "DEGENERATE_GEOMETRY",
+                 "on a line, and the x and y readings hardly change");
 }
 
 TEST(Refusal, AllTheSamePoint) {
