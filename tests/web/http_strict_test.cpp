@@ -99,5 +99,54 @@ TEST_F(HttpStrictTest, CrossSiteFetchesAndAForeignSchemeAreRefused) {
   }
 }
 
+// A header sent twice reaches the server as two values; a check of the first alone would let a
+// page add its own after a forged one (or a proxy's). Every value must pass.
+TEST_F(HttpStrictTest, EveryOriginAndSecFetchSiteValueIsChecked) {
+  RunningServer server(service, {});
+  const std::string host = "127.0.0.1:" + std::to_string(server.port());
+  const std::string own = "http://" + host;
+  for (const std::string& headers : std::vector<std::string>{
+           "Origin: " + own + "\r\nOrigin: http://evil.example",
+           "Origin: http://evil.example\r\nOrigin: " + own,
+           "Sec-Fetch-Site: none\r\nSec-Fetch-Site: cross-site",
+           "Sec-Fetch-Site: same-origin\r\nSec-Fetch-Site: same-site",
+           "Sec-Fetch-Site: cross-site\r\nSec-Fetch-Site: none",
+       }) {
+    SCOPED_TRACE(headers);
+    RawConnection conn(server.port());
+    conn.send("POST /start HTTP/1.1\r\nHost: " + host + "\r\n" + headers +
+              "\r\nContent-Length: 0\r\nConnection: close\r\n\r\n");
+    const HttpReply reply = conn.read_reply();
+    EXPECT_EQ(reply.status, 403) << reply.head << reply.body;
+    EXPECT_EQ(reply.json()["error"]["code"], "FORBIDDEN");
+  }
+  EXPECT_EQ(service.count("start"), 0U);
+  // Repeats that all say the page's own origin (in any case) still get through.
+  RawConnection twice(server.port());
+  twice.send("POST /start HTTP/1.1\r\nHost: " + host + "\r\nOrigin: " + own +
+             "\r\nOrigin: HTTP://" + host +
+             "\r\nSec-Fetch-Site: same-origin\r\nSec-Fetch-Site: none" +
+             "\r\nContent-Length: 0\r\nConnection: close\r\n\r\n");
+  EXPECT_EQ(twice.read_reply().status, 201);
+}
+
+// An Origin header with no value names no origin, so it is not this server's; an empty
+// Sec-Fetch-Site is neither "same-origin" nor "none".
+TEST_F(HttpStrictTest, AnEmptyOriginOrSecFetchSiteIsRefused) {
+  RunningServer server(service, {});
+  const std::string host = "127.0.0.1:" + std::to_string(server.port());
+  for (const std::string origin :
+       {"Origin:", "Origin: ", "Origin:\t", "origin:", "Sec-Fetch-Site:"}) {
+    SCOPED_TRACE(origin);
+    RawConnection conn(server.port());
+    conn.send("POST /start HTTP/1.1\r\nHost: " + host + "\r\n" + origin +
+              "\r\nContent-Length: 0\r\nConnection: close\r\n\r\n");
+    const HttpReply reply = conn.read_reply();
+    EXPECT_EQ(reply.status, 403) << reply.head << reply.body;
+    EXPECT_EQ(reply.json()["error"]["code"], "FORBIDDEN");
+  }
+  EXPECT_EQ(service.count("start"), 0U);
+}
+
 }  // namespace
 }  // namespace magcal::web::test

@@ -133,6 +133,7 @@ void ConnectionStream::begin_request() {
   phase_ = Phase::headers;
   header_bytes_ = 0;
   header_lines_ = 0;
+  head_.clear();
   header_deadline_ = Clock::now() + limits_.header_timeout;
   reply_deadline_.reset();
   unbounded_reply_ = false;
@@ -220,6 +221,7 @@ ssize_t ConnectionStream::read(char* ptr, size_t size) {
   read_pos_ += n;
   if (phase_ == Phase::headers) {
     header_bytes_ += n;
+    head_.append(ptr, n);
     header_lines_ += static_cast<std::size_t>(std::count(ptr, ptr + n, '\n'));
   }
   return static_cast<ssize_t>(n);

@@ -96,6 +96,8 @@ class ConnectionStream final : public httplib::Stream {
   bool read_body(std::size_t length, std::string& out);
   bool has_buffered() const { return read_pos_ < read_len_; }
   std::string_view buffered() const { return {buffer_ + read_pos_, read_len_ - read_pos_}; }
+  // The request line and headers of this request as read (httplib drops some header lines).
+  std::string_view head() const { return head_; }
   // The reply now being written may take longer than reply_timeout (an event stream).
   void allow_unbounded_reply() { unbounded_reply_ = true; }
   bool write_failed() const { return write_failed_; }  // timed out or reset: abort the socket
@@ -123,6 +125,7 @@ class ConnectionStream final : public httplib::Stream {
   Clock::time_point header_deadline_;
   std::size_t header_bytes_ = 0;  // consumed in this request's header phase
   std::size_t header_lines_ = 0;
+  std::string head_;         // what this request's header phase read (at most max_header_bytes)
   int rejected_status_ = 0;  // the status the stream answered with, 0 = none
   std::optional<Clock::time_point> reply_deadline_;  // from the reply's first write
   bool unbounded_reply_ = false;

@@ -363,6 +363,31 @@ bool equal_ignoring_case(std::string_view a, std::string_view b) {
          });
 }
 
+// httplib 0.11.4 drops a header line with an empty value ("Origin:"), but the cross-site check
+// must see that one was sent: those of the headers it reads are put back, empty, from the head.
+void restore_empty_headers(std::string_view head, Request& req) {
+  constexpr std::string_view checked[] = {"Origin", "Sec-Fetch-Site"};
+  std::size_t end = head.find('\n');  // past the request line
+  while (end != std::string_view::npos) {
+    const std::size_t start = end + 1;
+    end = head.find('\n', start);
+    std::string_view line = head.substr(start, end == std::string_view::npos ? end : end - start);
+    while (!line.empty() && (line.back() == '\r' || line.back() == ' ' || line.back() == '\t')) {
+      line.remove_suffix(1);
+    }
+    if (line.empty()) return;  // the blank line that ends the headers
+    const std::size_t colon = line.find(':');
+    if (colon == std::string_view::npos) continue;
+    const std::string_view value = line.substr(colon + 1);
+    if (!std::all_of(value.begin(), value.end(), [](char c) { return c == ' ' || c == '\t'; })) {
+      continue;
+    }
+    for (const std::string_view name : checked) {
+      if (equal_ignoring_case(line.substr(0, colon), name)) req.headers.emplace(name, "");
+    }
+  }
+}
+
 }  // namespace
 
 struct HttpServer::Impl {
@@ -453,6 +478,9 @@ void HttpServer::Impl::configure() {
       1, std::chrono::duration_cast<std::chrono::seconds>(options.keep_alive_timeout).count()));
 
   server.set_setup_request([this](Request& req) {
+    if (auto* conn = detail::ConnectionServer::current_connection()) {
+      restore_empty_headers(conn->stream.head(), req);
+    }
     // A body we will not read must not be taken for the next request: close after the reply.
     if (check_body(req, options.max_body_bytes).status != 0) {
       if (auto* conn = detail::ConnectionServer::current_connection()) {
@@ -545,22 +573,28 @@ bool HttpServer::Impl::origin_allowed(const Request& req, Response& res) const {
   }
   // Fetch metadata (sent by browsers even where they send no Origin, e.g. for <img src>): only
   // the page itself ("same-origin") or the user ("none": typed, bookmarked) may use the API.
-  // "same-site" is refused too: another port of this host is the same site.
-  const std::string fetch_site = req.get_header_value("Sec-Fetch-Site");
-  if (!fetch_site.empty() && fetch_site != "same-origin" && fetch_site != "none") {
-    set_error(res, 403, "FORBIDDEN", "cross-site requests are refused");
-    return false;
+  // "same-site" is refused too: another port of this host is the same site. A header sent twice
+  // is two values, and a check of the first alone would pass a forged one after it: all must pass.
+  const auto [sites, sites_end] = req.headers.equal_range("Sec-Fetch-Site");
+  for (auto it = sites; it != sites_end; ++it) {
+    if (it->second != "same-origin" && it->second != "none") {
+      set_error(res, 403, "FORBIDDEN", "cross-site requests are refused");
+      return false;
+    }
   }
-  const std::string origin = req.get_header_value("Origin");
-  if (origin.empty()) return true;
   // We serve plain HTTP only, so our own pages' Origin is "http://" + the Host they asked for.
+  // An empty Origin names no origin, so it is not ours; repeated ones must each be ours.
   constexpr std::string_view own_scheme = "http://";
-  const bool same_scheme = origin.size() > own_scheme.size() &&
-                           equal_ignoring_case(origin.substr(0, own_scheme.size()), own_scheme);
-  const std::string authority = same_scheme ? origin.substr(own_scheme.size()) : std::string();
-  if (authority.empty() || !equal_ignoring_case(authority, host)) {
-    set_error(res, 403, "FORBIDDEN", "cross-origin requests are refused");
-    return false;
+  const auto [origins, origins_end] = req.headers.equal_range("Origin");
+  for (auto it = origins; it != origins_end; ++it) {
+    const std::string& origin = it->second;
+    const bool same_scheme = origin.size() > own_scheme.size() &&
+                             equal_ignoring_case(origin.substr(0, own_scheme.size()), own_scheme);
+    const std::string authority = same_scheme ? origin.substr(own_scheme.size()) : std::string();
+    if (authority.empty() || !equal_ignoring_case(authority, host)) {
+      set_error(res, 403, "FORBIDDEN", "cross-origin requests are refused");
+      return false;
+    }
   }
   return true;
 }
