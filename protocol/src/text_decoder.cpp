@@ -3,7 +3,8 @@
 //
 // Resync policy: a line ends at CR or LF (so CRLF is a line and an empty line, which is skipped
 // without a count). A line that does not parse is counted in bad_lines and dropped whole;
-// decoding resumes with the next line. A line longer than kMaxLineBytes is counted once and
+// decoding resumes with the next line; so is one whose reading is not finite once converted to
+// the output unit. A line longer than kMaxLineBytes is counted once and
 // skipped up to the next CR/LF, so memory is bounded. Any byte outside printable ASCII (and tab)
 // makes its line bad: that is how UART noise usually shows, and it keeps a binary stream from
 // being read as text.
@@ -284,6 +285,12 @@ class TextDecoder : public Decoder {
     sample.x = xyz[0] * scale;
     sample.y = xyz[1] * scale;
     sample.z = xyz[2] * scale;
+    // A finite number the conversion takes past the doubles ("1e308" gauss in mG) is no
+    // reading: an inf sample would make every fit of the session refuse its input.
+    if (!std::isfinite(sample.x) || !std::isfinite(sample.y) || !std::isfinite(sample.z)) {
+      reject(size);
+      return;
+    }
     out.push_back(sample);
     ++counters_.frames_ok;
   }

@@ -106,6 +106,22 @@ TEST(AsciiDecoder, OverflowValueOfTheChipIsDropped) {
   EXPECT_EQ(qmc.counters.overflow, 1u);
 }
 
+// 1e308 is a finite double, but 1e308 gauss is 1e311 mG: a line the conversion takes out of the
+// doubles is bad (a sample of inf would make every fit of the session refuse its input).
+TEST(AsciiDecoder, AReadingThatConvertsBeyondADoubleIsABadLine) {
+  DecoderOptions options = text_options(Format::ascii, Units::milligauss);
+  options.text_units = Units::gauss;
+  const std::string bad = "1e308 1e308 1e308\n0,0,-1e306\n";
+  const Decoded d = decode(options, bytes_of(bad + "0.25,-0.5,1e300\n"));
+  ASSERT_EQ(d.samples.size(), 1u);
+  EXPECT_DOUBLE_EQ(d.samples[0].x, 250);
+  EXPECT_DOUBLE_EQ(d.samples[0].y, -500);
+  EXPECT_DOUBLE_EQ(d.samples[0].z, 1e303);
+  EXPECT_EQ(d.counters.bad_lines, 2u);
+  EXPECT_EQ(d.counters.bytes_discarded, bad.size() - 2);  // the line ends are not discarded
+  EXPECT_EQ(d.counters.frames_ok, 1u);
+}
+
 TEST(AsciiDecoder, LineOfExactlyTheLimitIsKeptOneMoreIsNot) {
   std::string line = "1,2,3";
   line += std::string(kMaxLineBytes - line.size() - 2, ' ') + "uT";
