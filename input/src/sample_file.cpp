@@ -379,6 +379,7 @@ void populate(const void* data, std::size_t bytes) {
 
 // The PJRC MotionCal serial format: "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" (accelerometer 8192 LSB/g,
 // gyroscope 16 LSB/(deg/s), magnetometer 10 LSB/uT); the magnetometer is fields 7-9.
+constexpr std::size_t kMotionCalRawFields = 9;
 constexpr std::array<std::size_t, 3> kMotionCalRawColumns{6, 7, 8};
 
 // The reader's state: what has been seen so far.
@@ -434,6 +435,14 @@ class SampleFileReader {
       trimmed.remove_prefix(tag->size() + 1);
     }
     split_fields(trimmed, fields_);
+    // Without all nine fields there is no magnetometer in the record, and its first three
+    // numbers would be the accelerometer's.
+    if (motioncal_raw && fields_.size() != kMotionCalRawFields) {
+      skip_or_throw(line_number, "a MotionCal Raw: line has " +
+                                     std::to_string(kMotionCalRawFields) + " fields, this one " +
+                                     std::to_string(fields_.size()));
+      return;
+    }
     if (state_ == ReaderState::expecting_first_line) {
       const auto numbers = std::count_if(fields_.begin(), fields_.end(), is_number_token);
       if (numbers == 0) {
@@ -456,8 +465,7 @@ class SampleFileReader {
                                   "before its first data line (this line holds numbers)");
       }
     }
-    if (!columns_known_ && motioncal_raw && options_.columns.empty() &&
-        fields_.size() > kMotionCalRawColumns[2]) {
+    if (!columns_known_ && motioncal_raw && options_.columns.empty()) {
       file_.columns = kMotionCalRawColumns;
       columns_known_ = true;
     }

@@ -395,6 +395,33 @@ TEST(SampleFile, ReadsArduinoSerialMonitorCopiesAndMotionCalRawLines) {
   EXPECT_EQ(read(cases[2].text).ignored_lines, 1U);
 }
 
+// A Raw: line cut short ("Raw:10,20,8192") has no magnetometer fields: taking its first three
+// numbers would fit the accelerometer. It is bad, as `magcal decode` has it.
+TEST(SampleFile, AMotionCalRawLineWithoutItsNineFieldsIsBad) {
+  const std::string nine = "Raw:1,2,3,4,5,6,7,8,9\n";
+  for (const std::string& text : {std::string("Raw:10,20,8192\n") + nine, nine + "Raw:10,20,8192\n",
+                                  nine + "Raw:1,2,3,4,5,6,7,8,9,10\n", nine + "Raw:\n"}) {
+    SCOPED_TRACE(text);
+    const std::size_t line = text.starts_with(nine) ? 2 : 1;
+    const std::size_t fields = text.find("10\n") != std::string::npos     ? 10
+                               : text.find("Raw:\n") != std::string::npos ? 0
+                                                                          : 3;
+    try {
+      read(text);
+      ADD_FAILURE() << "read";
+    } catch (const SampleFileError& e) {
+      EXPECT_EQ(e.line(), line);
+      EXPECT_EQ(std::string(e.what()), "line " + std::to_string(line) +
+                                           ": a MotionCal Raw: line has 9 fields, this one " +
+                                           std::to_string(fields));
+    }
+    const SampleFile skipped = read(text, {}, true);
+    EXPECT_EQ(skipped.samples, (std::vector<Eigen::Vector3d>{{7, 8, 9}}));
+    EXPECT_EQ(skipped.skipped_lines, 1U);
+    EXPECT_TRUE(skipped.warnings.empty());
+  }
+}
+
 TEST(SampleFile, ReadsJsonLines) {
   const std::vector<ReadCase> cases = {
       {"flat keys",

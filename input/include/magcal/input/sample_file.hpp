@@ -65,7 +65,8 @@ class SampleFileError : public std::runtime_error {
 //   sensor's (ax, gyro_x, ...).
 // - An Arduino serial-monitor timestamp "12:01:02.345 -> " before a line is dropped. A line
 //   "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" (the PJRC MotionCal serial format) is a sample of its
-//   fields 7-9; other tagged lines ("Uni:", "Cal1:") are counted in ignored_lines.
+//   fields 7-9, and malformed unless it has those 9 fields; other tagged lines ("Uni:",
+//   "Cal1:") are counted in ignored_lines.
 // - A line starting with '{' is a JSON object: the three values are the keys named by
 //   `columns`, else magnetometer-named keys ("mx", "mag_x", ...), else an array of three or an
 //   object {x, y, z} under "mag", "magnetometer", "compass" or "m".
