@@ -241,22 +241,30 @@ int run(int argc, char** argv) {
   for (const std::string& warning : file.warnings) {
     std::fprintf(stderr, "magcal fit: %s: warning: %s\n", name.c_str(), warning.c_str());
   }
+  fit::FitOptions fit_options = options.fit;
+  if (file.microtesla_samples > 0) {  // the format fixes the unit (MotionCal Raw: lines)
+    if (fit_options.units != report::Units::unknown &&
+        fit_options.units != report::Units::microtesla)
+      throw InputError(name + ": MotionCal Raw: lines carry 0.1 uT, read in uT; --units " +
+                       report::to_string(fit_options.units) + " does not apply (give ut or none)");
+    fit_options.units = report::Units::microtesla;
+  }
   std::optional<report::StoredPrior> prior;
   if (!options.prior.empty()) {
     prior = read_prior(options.prior);
     // The prior's K maps its own unit: samples in another unit would fit a scaled field.
-    if (prior->units != report::Units::unknown && options.fit.units != report::Units::unknown &&
-        prior->units != options.fit.units)
+    if (prior->units != report::Units::unknown && fit_options.units != report::Units::unknown &&
+        prior->units != fit_options.units)
       throw InputError("--prior " + options.prior + " is in " + report::to_string(prior->units) +
-                       ", the samples in " + report::to_string(options.fit.units));
+                       ", the samples in " + report::to_string(fit_options.units));
   }
   fit::FitOutcome outcome;
   if (prior) {
-    outcome = fit::fit_with_prior(file.samples, prior->prior, options.fit);
+    outcome = fit::fit_with_prior(file.samples, prior->prior, fit_options);
   } else if (file_samples) {
-    outcome = fit::fit_calibration(*file_samples, options.fit);  // throws if the file changed
+    outcome = fit::fit_calibration(*file_samples, fit_options);  // throws if the file changed
   } else {
-    outcome = fit::fit_calibration(file.samples, options.fit);
+    outcome = fit::fit_calibration(file.samples, fit_options);
   }
   if (!outcome.ok()) {
     const fit::FitRefusal& refusal = *outcome.refusal;
@@ -267,7 +275,7 @@ int run(int argc, char** argv) {
   }
   report::ResultContext context;
   context.skipped_lines = file.skipped_lines;
-  context.units = options.fit.units;
+  context.units = fit_options.units;
   nlohmann::json result = report::result_to_json(*outcome.result, context);
   const bool passed = !options.accept || report_acceptance(result, *options.accept, "magcal fit");
   std::string text;

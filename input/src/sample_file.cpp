@@ -380,6 +380,8 @@ void populate(const void* data, std::size_t bytes) {
 // The PJRC MotionCal serial format: "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" (accelerometer 8192 LSB/g,
 // gyroscope 16 LSB/(deg/s), magnetometer 10 LSB/uT); the magnetometer is fields 7-9.
 constexpr std::size_t kMotionCalRawFields = 9;
+// MotionCal's magnetometer fields are integers of 0.1 uT (10 per uT): read in uT.
+constexpr double kMotionCalRawPerMicrotesla = 10.0;
 constexpr std::array<std::size_t, 3> kMotionCalRawColumns{6, 7, 8};
 
 // The reader's state: what has been seen so far.
@@ -482,6 +484,10 @@ class SampleFileReader {
       }
       throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " + problem);
     }
+    if (motioncal_raw && options_.columns.empty()) {
+      sample /= kMotionCalRawPerMicrotesla;  // a division: -51 becomes the double nearest -5.1
+      ++file_.microtesla_samples;
+    }
     keep(sample);
   }
 
@@ -506,6 +512,13 @@ class SampleFileReader {
       file_.sample_count = file_.samples.size();
     } else if (!chunk_.empty()) {
       hand_on_chunk();
+    }
+    if (file_.microtesla_samples > 0 && file_.microtesla_samples != file_.sample_count) {
+      throw SampleFileError(
+          0, "the file mixes " + std::to_string(file_.microtesla_samples) +
+                 " MotionCal Raw: lines (0.1 uT each) with " +
+                 std::to_string(file_.sample_count - file_.microtesla_samples) +
+                 " data lines of another form, whose unit is not known: one fit needs one unit");
     }
     return std::move(file_);
   }

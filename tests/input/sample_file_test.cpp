@@ -383,16 +383,35 @@ TEST(SampleFile, ReadsArduinoSerialMonitorCopiesAndMotionCalRawLines) {
        "Raw:10,20,8192,0,-1,2,-51,203,-412\nUni:0.01,0.02,9.8,0,0,0,-5.1,20.3,-41.2\n"
        "Raw:11,21,8190,1,0,2,-52,204,-410\n",
        {},
-       {{-51, 203, -412}, {-52, 204, -410}}},
+       {{-5.1, 20.3, -41.2}, {-5.2, 20.4, -41.0}}},  // in uT, as the Uni: line has them
       {"MotionCal Raw with timestamps",
        "09:00:00.000 -> Raw:1,2,3,4,5,6,7,8,9\n09:00:00.020 -> Cal1:0,0,0,0,0,0,0,0,0,0\n",
        {},
+       {{0.7, 0.8, 0.9}}},
+      {"MotionCal Raw, columns chosen: the fields as they are",
+       "Raw:1,2,3,4,5,6,7,8,9\n",
+       {"7", "8", "9"},
        {{7, 8, 9}}},
   };
   for (const ReadCase& c : cases) {
     EXPECT_EQ(read(c.text, c.columns).samples, c.expected) << c.legend;
   }
   EXPECT_EQ(read(cases[2].text).ignored_lines, 1U);
+  EXPECT_EQ(read(cases[2].text).microtesla_samples, 2U);
+  EXPECT_EQ(read(cases[0].text).microtesla_samples, 0U);
+  EXPECT_EQ(read(cases[4].text, cases[4].columns).microtesla_samples, 0U);
+}
+
+// Raw: lines are 0.1 uT, plain lines of no known unit: one fit cannot take both.
+TEST(SampleFile, AFileMixingMotionCalRawAndPlainLinesIsRefused) {
+  try {
+    read("Raw:0,0,0,0,0,0,7,8,9\n0,0,0,0,0,0,4,5,6\nRaw:0,0,0,0,0,0,1,2,3\n");
+    FAIL() << "read a mixed file";
+  } catch (const SampleFileError& error) {
+    EXPECT_NE(std::string(error.what()).find("mixes 2 MotionCal Raw: lines (0.1 uT each) with 1"),
+              std::string::npos)
+        << error.what();
+  }
 }
 
 // A Raw: line cut short ("Raw:10,20,8192") has no magnetometer fields: taking its first three
@@ -416,7 +435,7 @@ TEST(SampleFile, AMotionCalRawLineWithoutItsNineFieldsIsBad) {
                                            std::to_string(fields));
     }
     const SampleFile skipped = read(text, {}, true);
-    EXPECT_EQ(skipped.samples, (std::vector<Eigen::Vector3d>{{7, 8, 9}}));
+    EXPECT_EQ(skipped.samples, (std::vector<Eigen::Vector3d>{{0.7, 0.8, 0.9}}));  // 0.1 uT
     EXPECT_EQ(skipped.skipped_lines, 1U);
     EXPECT_TRUE(skipped.warnings.empty());
   }

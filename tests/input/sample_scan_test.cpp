@@ -77,7 +77,7 @@ TEST(SampleScan, HandsOnWhatReadSamplePathKeepsInOrderWithItsCounts) {
       {"accelerometer columns warned", "acc.csv", "ax,ay,az,mx\n1,2,3,4\n", {"1", "2", "3"}},
       {"bad lines skipped", "bad.txt", "1 2 3\n4 abc 6\nnan 1 2\n1 2\n7 8 9\n", {}, true},
       {"serial monitor and MotionCal", "serial.txt",
-       "12:01:02.345 -> 1,2,3\nRaw:0,0,0,0,0,0,7,8,9\nUni:1,2,3\n"},
+       "12:01:02.345 -> Raw:0,0,0,0,0,0,1,2,3\nRaw:0,0,0,0,0,0,7,8,9\nUni:1,2,3\n"},
       {"JSON lines", "json.txt", "{\"mag\": [1, 2, 3]}\n{\"mag\": [4, 5, 6], \"t\": 1}\n"},
       {"many chunks", "long.csv", long_file(3 * kScanChunkSamples + 17), {"mx", "my", "mz"}},
       {"many chunks, gzip", "long.csv.gz", long_file(2 * kScanChunkSamples + 5)},
@@ -106,6 +106,7 @@ TEST(SampleScan, HandsOnWhatReadSamplePathKeepsInOrderWithItsCounts) {
     }
     EXPECT_EQ(file.skipped_lines, read.skipped_lines);
     EXPECT_EQ(file.ignored_lines, read.ignored_lines);
+    EXPECT_EQ(file.microtesla_samples, read.microtesla_samples);
     EXPECT_EQ(file.warnings, read.warnings);
     EXPECT_EQ(file.header, read.header);
     EXPECT_EQ(file.columns, read.columns);

@@ -183,6 +183,37 @@ TEST_F(FitCommand, WarnsWhenFittingColumnsNamedLikeTheAccelerometers) {
   EXPECT_NE(r.err.find("'ax'"), std::string::npos) << r.err;
 }
 
+// A MotionCal serial log: "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" with the magnetometer in integers of
+// 0.1 uT (PJRC MotionCal, 10 LSB/uT). A 48 uT field offset by (12, -30, 7) uT, turned through
+// every direction, is fitted in uT whether --units says ut or nothing; another unit is refused.
+TEST_F(FitCommand, MotionCalRawLinesAreFittedInMicrotesla) {
+  std::string log;
+  const int n = 600;
+  for (int i = 0; i < n; ++i) {  // golden-spiral directions
+    const double z = 1 - 2 * (i + 0.5) / n;
+    const double r = std::sqrt(1 - z * z);
+    const double a = i * std::numbers::pi * (3 - std::sqrt(5.0));
+    const double mx = 48 * r * std::cos(a) + 12, my = 48 * r * std::sin(a) - 30, mz = 48 * z + 7;
+    log += "Raw:10,-20,8192,1,2,3," + std::to_string(std::lround(10 * mx)) + "," +
+           std::to_string(std::lround(10 * my)) + "," + std::to_string(std::lround(10 * mz)) + "\n";
+  }
+  const fs::path path = write_file("motioncal.txt", log);
+  for (const std::vector<std::string>& units :
+       {std::vector<std::string>{}, std::vector<std::string>{"--units", "ut"}}) {
+    std::vector<std::string> args = units;
+    args.push_back(path.string());
+    const RunResult r = run(args);
+    ASSERT_EQ(r.exit_status, 0) << r.err;
+    const json j = json::parse(r.out);
+    EXPECT_EQ(j.at("units"), "uT");
+    EXPECT_NEAR(j.at("calibration").at("field_radius").get<double>(), 48.0, 0.05);
+    EXPECT_NEAR(j.at("calibration").at("b")[1].get<double>(), -30.0, 0.05);
+  }
+  const RunResult gauss = run({"--units", "gauss", path.string()});
+  EXPECT_EQ(gauss.exit_status, 2);
+  EXPECT_NE(gauss.err.find("MotionCal Raw: lines carry 0.1 uT"), std::string::npos) << gauss.err;
+}
+
 TEST_F(FitCommand, ACorruptGzipFileIsAnInputError) {
   const fs::path path = write_file("broken.csv.gz", std::string("\x1f\x8b\x08\x00garbage", 12));
   const RunResult r = run({path.string()});

@@ -37,6 +37,9 @@ struct SampleFile {
   std::vector<std::string> warnings;
   std::optional<std::vector<std::string>> header;  // header names when a header line was found
   std::array<std::size_t, 3> columns{0, 1, 2};     // 0-based columns the samples were taken from
+  // Samples whose unit the format fixes, read in uT: MotionCal Raw: lines (fields of 0.1 uT)
+  // read by their default columns. Either 0 or all of them: a file that mixes is an error.
+  std::size_t microtesla_samples = 0;
 };
 
 // Error with the 1-based line number it concerns (0 when not about one line).
@@ -65,8 +68,9 @@ class SampleFileError : public std::runtime_error {
 //   sensor's (ax, gyro_x, ...).
 // - An Arduino serial-monitor timestamp "12:01:02.345 -> " before a line is dropped. A line
 //   "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" (the PJRC MotionCal serial format) is a sample of its
-//   fields 7-9, and malformed unless it has those 9 fields; other tagged lines ("Uni:",
-//   "Cal1:") are counted in ignored_lines.
+//   fields 7-9, and malformed unless it has those 9 fields. Those fields are 0.1 uT: the
+//   sample is in uT (counted in microtesla_samples; with --columns the fields are taken as
+//   they are). Other tagged lines ("Uni:", "Cal1:") are counted in ignored_lines.
 // - A line starting with '{' is a JSON object: the three values are the keys named by
 //   `columns`, else magnetometer-named keys ("mx", "mag_x", ...), else an array of three or an
 //   object {x, y, z} under "mag", "magnetometer", "compass" or "m".
