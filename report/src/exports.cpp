@@ -464,6 +464,31 @@ std::string render_ardupilot(const StoredCalibration& cal, const json& result,
   return out;
 }
 
+// PX4's own checks of a calibration: its mag calibration warns of saturation beyond an offset of
+// 1.3 G (MAG_MAX_OFFSET_LEN, commander/mag_calibration.cpp: "the maximum measurement range is
+// ~1.9 Ga, the earth field is ~0.6 Ga"), and EKF2 takes a field of 0.45 +- 0.40 G for Earth's
+// when it has no World Magnetic Model value (mag_control.cpp), rejecting the magnetometer
+// outside it. A calibration beyond either is a unit mistake (the field 100 x off) or a sensor
+// PX4 will not use: refused rather than written.
+constexpr double kPx4OffsetMaxGauss = 1.3;
+constexpr double kPx4FieldMinGauss = 0.05;
+constexpr double kPx4FieldMaxGauss = 0.85;
+
+void check_px4_limits(const Eigen::Vector3d& off, double radius_gauss) {
+  const char* axis[] = {"X", "Y", "Z"};
+  for (Eigen::Index i = 0; i < 3; ++i) {
+    if (!(std::abs(off[i]) <= kPx4OffsetMaxGauss))
+      throw ExportRefused("PX4_LIMITS", std::string("CAL_MAG0_") + axis[i] +
+                                            "OFF = " + number_text(off[i]) +
+                                            " G is beyond the 1.3 G past which PX4 warns the "
+                                            "magnetometer saturates (MAG_MAX_OFFSET_LEN)");
+  }
+  if (!(radius_gauss >= kPx4FieldMinGauss && radius_gauss <= kPx4FieldMaxGauss))
+    throw ExportRefused("PX4_LIMITS", "the field radius " + number_text(radius_gauss) +
+                                          " G is outside the 0.05..0.85 G PX4's EKF2 takes for "
+                                          "Earth's field: are the samples' units right?");
+}
+
 std::string param_line_px4(const char* name, double value) {
   return std::string("param set ") + name + " " + number_text(value) + "\n";
 }
@@ -481,6 +506,7 @@ std::string render_px4(const StoredCalibration& cal, const json& result,
     if (!(s(i, i) > 0))
       throw ExportRefused("PX4_LIMITS", "a CAL_MAG0_*SCALE would not be positive");
   }
+  check_px4_limits(off, p.field_radius);
   std::string out;
   out += header_comment(cal, result, "# ");
   out += "# PX4 parameters for the first magnetometer calibration slot: paste into the PX4 shell\n";

@@ -215,6 +215,27 @@ TEST(ArdupilotExport, RawCountsAreRefusedNotExportedWithAWarning) {
   }
 }
 
+// PX4's checks: an offset beyond 1.3 G (its calibration warns of saturation) or a field
+// outside the 0.05..0.85 G its EKF2 takes for Earth's is refused. Samples in uT fitted as if
+// they were gauss (field 48 "G") or mG (0.048 G) are the unit mistakes this catches.
+TEST(Px4Export, BreakingPx4sLimitsIsRefusedWithTheReason) {
+  const Eigen::Matrix3d K = symmetric_test_K();
+  auto refusal = [&](const Eigen::Vector3d& bias, double radius, Units units) {
+    try {
+      render_export(result_json_for(K, bias, radius, units), ExportFormat::px4);
+    } catch (const ExportRefused& refused) {
+      EXPECT_EQ(refused.code(), "PX4_LIMITS");
+      return std::string(refused.what());
+    }
+    return std::string("exported");
+  };
+  const Eigen::Vector3d b_ut(-6.316, -20.961, -3.862);
+  EXPECT_EQ(refusal(b_ut, 48.0, Units::microtesla), "exported");
+  EXPECT_NE(refusal(b_ut, 48.0, Units::gauss).find("beyond the 1.3 G"), std::string::npos);
+  EXPECT_NE(refusal(b_ut * 0.01, 48.0, Units::gauss).find("field radius 48"), std::string::npos);
+  EXPECT_NE(refusal(b_ut, 48.0, Units::milligauss).find("field radius 0.048"), std::string::npos);
+}
+
 TEST(ArdupilotExport, BreakingArduPilotsLimitsIsRefusedWithTheReason) {
   const Eigen::Vector3d b(-6.316, -20.961, -3.862);  // uT
   auto refusal = [&](const Eigen::Matrix3d& K, const Eigen::Vector3d& bias, double radius_ut) {
