@@ -1,6 +1,8 @@
 // The verification JSON, and the calibration read back from a result JSON to be verified.
 #include <cmath>
 
+#include <Eigen/LU>  // determinant()
+
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 
@@ -42,6 +44,26 @@ Eigen::Matrix3d matrix_of(const json& value, const std::string& name) {
   return out;
 }
 
+// A K no fit gives: a determinant that is not positive mirrors or collapses the field (the fit's
+// K is symmetric positive definite, or upper-triangular with a positive diagonal).
+void check_k(const Eigen::Matrix3d& K) {
+  if (!(K.determinant() > 0))
+    throw std::invalid_argument(
+        "result JSON: 'calibration.K' has a determinant that is not positive, which no fit "
+        "gives (it would mirror or flatten the field)");
+}
+
+// The result's "units", which must be one magcal writes when present.
+fit::FitOptions::Units units_of(const json& result) {
+  if (!result.contains("units")) return fit::FitOptions::Units::unknown;
+  const json& value = result["units"];
+  const auto units = value.is_string() ? parse_units(value.get<std::string>()) : std::nullopt;
+  if (!units)
+    throw std::invalid_argument("result JSON: 'units' " + value.dump() + " is not one of " +
+                                unit_names() + " or unknown");
+  return *units;
+}
+
 }  // namespace
 
 StoredPrior prior_from_json(const json& result) {
@@ -52,15 +74,17 @@ StoredPrior prior_from_json(const json& result) {
   for (const char* key : {"K", "K_stddev", "target_field"})
     if (!calibration.contains(key))
       throw std::invalid_argument(std::string("result JSON has no 'calibration.") + key + "'");
+  if (calibration.value("model", json()) == "offset")
+    throw std::invalid_argument(
+        "the result is an offset-model fit: its K holds no soft iron to keep (a prior is a full "
+        "or diagonal calibration)");
   out.prior.K = matrix_of(calibration["K"], "calibration.K");
+  check_k(out.prior.K);
   out.prior.K_stddev = matrix_of(calibration["K_stddev"], "calibration.K_stddev");
   out.prior.target_field = finite_number(calibration["target_field"], "calibration.target_field");
   if (result.contains("noise") && result["noise"].is_object() && result["noise"].contains("sigma"))
     out.prior.noise_sigma = finite_number(result["noise"]["sigma"], "noise.sigma");
-  const auto units = result.contains("units") && result["units"].is_string()
-                         ? parse_units(result["units"].get<std::string>())
-                         : std::nullopt;
-  out.units = units.value_or(Units::unknown);
+  out.units = units_of(result);
   return out;
 }
 
@@ -75,6 +99,8 @@ AppliedCalibration calibration_from_json(const json& result) {
     out.K.row(r) = vector_of(calibration["K"][static_cast<std::size_t>(r)],
                              "calibration.K[" + std::to_string(r) + "]")
                        .transpose();
+  check_k(out.K);
+  units_of(result);
   if (!calibration.contains("b")) throw std::invalid_argument("result JSON has no 'calibration.b'");
   out.b = vector_of(calibration["b"], "calibration.b");
   if (calibration.contains("target_field")) {

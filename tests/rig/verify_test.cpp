@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <functional>
 
 #include "magcal/fit/verify.hpp"
 #include "magcal/report/report.hpp"
@@ -110,4 +111,51 @@ TEST(VerificationJson, CarriesTheCalibrationUnchangedAndReadsItBack) {
   EXPECT_TRUE(v["residuals"]["rms"].is_number());
   stored["calibration"]["b"][1] = "x";
   EXPECT_THROW(magcal::report::calibration_from_json(stored), std::invalid_argument);
+}
+
+// A result file no fit writes is refused, as a calibration to verify with and as a prior: a K
+// that mirrors the field (determinant < 0), a unit magcal does not know, a prior from the offset
+// model (no soft iron to keep).
+TEST(VerificationJson, RefusesWhatNoFitWrites) {
+  const Rotation r = simulate(11, 3.6);
+  const auto with_k = [&](const Eigen::Matrix3d& K, const char* units, const char* model) {
+    nlohmann::json k = nlohmann::json::array();
+    for (int i = 0; i < 3; ++i) k.push_back({K(i, 0), K(i, 1), K(i, 2)});
+    return nlohmann::json{{"units", units},
+                          {"calibration",
+                           {{"model", model},
+                            {"K", k},
+                            {"K_stddev", {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}}},
+                            {"b", {r.b[0], r.b[1], r.b[2]}},
+                            {"target_field", 1.0}}}};
+  };
+  const auto message = [](auto&& read) {
+    try {
+      read();
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  const Eigen::Matrix3d mirror = r.K * Eigen::Vector3d(1, 1, -1).asDiagonal();
+  for (const auto& read : {std::function<void()>([&] {
+                             magcal::report::calibration_from_json(with_k(mirror, "uT", "full"));
+                           }),
+                           std::function<void()>([&] {
+                             magcal::report::prior_from_json(with_k(mirror, "uT", "full"));
+                           })}) {
+    EXPECT_NE(message(read).find("determinant"), std::string::npos);
+  }
+  EXPECT_NE(message([&] {
+              magcal::report::calibration_from_json(with_k(r.K, "parsecs", "full"));
+            }).find("'units' \"parsecs\""),
+            std::string::npos);
+  EXPECT_NE(message([&] {
+              magcal::report::prior_from_json(with_k(r.K, "uT", "offset"));
+            }).find("offset-model"),
+            std::string::npos);
+  EXPECT_EQ(message([&] { magcal::report::prior_from_json(with_k(r.K, "uT", "full")); }),
+            "accepted");
+  EXPECT_EQ(message([&] { magcal::report::calibration_from_json(with_k(r.K, "gauss", "full")); }),
+            "accepted");
 }
