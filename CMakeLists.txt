@@ -34,6 +34,14 @@ target_compile_options(magcal_warnings INTERFACE
 if(MAGCAL_WERROR)
   target_compile_options(magcal_warnings INTERFACE -Werror)
 endif()
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+  # At -O3 (Release) GCC 12 warns inside the headers of others: of an overlapping memcpy in
+  # libstdc++'s std::string when a literal and a string are added (a false positive, GCC bug
+  # 105329; three files of ours) and of a null dereference in nlohmann::json's value() (one
+  # test). A -Werror Release build stopped on them; -O2 builds (CI's, the package's) keep both.
+  target_compile_options(magcal_warnings INTERFACE
+    $<$<CONFIG:Release>:-Wno-restrict -Wno-null-dereference>)
+endif()
 if(MAGCAL_SANITIZE AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   # GCC 12's -Wmaybe-uninitialized misfires inside libstdc++ (std::regex, std::function) once
   # ASan instruments the code; the optimised build without sanitizers keeps the warning.
