@@ -2,6 +2,7 @@
 // reply's next_since and asks again with it; nothing is lost between two polls, since result_seq
 // only grows (a restart resumes from the largest one on disk).
 #include <cctype>
+#include <chrono>
 #include <string>
 
 #include "daemon_service.hpp"
@@ -21,7 +22,15 @@ bool is_utc_time(const std::string& text) {
     const bool digit = std::isdigit(static_cast<unsigned char>(text[i])) != 0;
     if (pattern[i] == 'd' ? !digit : text[i] != pattern[i]) return false;
   }
-  return true;
+  // A time that exists: "2026-02-31" or "25:00" would compare as text with the stored times
+  // and quietly select something.
+  const auto field = [&text](std::size_t at, std::size_t length) {
+    return static_cast<unsigned>(std::stoul(text.substr(at, length)));
+  };
+  const std::chrono::year_month_day date{std::chrono::year(static_cast<int>(field(0, 4))),
+                                         std::chrono::month(field(5, 2)),
+                                         std::chrono::day(field(8, 2))};
+  return date.ok() && field(11, 2) <= 23 && field(14, 2) <= 59 && field(17, 2) <= 59;
 }
 
 }  // namespace

@@ -103,8 +103,12 @@ TEST_F(Fleet, ACollectorPollingResultsSinceSeesEachResultOnceAcrossARestart) {
     // By time: everything after a past time, nothing after a future one.
     EXPECT_EQ(d->get("/results?since=2000-01-01T00:00:00Z").json()["results"].size(), 2u);
     EXPECT_EQ(d->get("/results?since=2999-01-01T00:00:00Z").json()["results"], json::array());
+    EXPECT_EQ(d->get("/results?since=2024-02-29T23:59:59Z").json()["results"].size(), 2u);
     // A since that is neither is a 400 with the usual envelope.
-    for (const char* bad : {"abc", "-1", "2026-12-15", "1.5", ""}) {
+    // A time that does not exist is no time either.
+    for (const char* bad :
+         {"abc", "-1", "2026-12-15", "1.5", "", "2026-02-31T00:00:00Z", "2026-12-15T25:00:00Z",
+          "0000-00-00T00:00:00Z", "2026-13-01T00:00:00Z", "2026-12-15T10:60:00Z"}) {
       const auto reply = d->get(std::string("/results?since=") + bad);
       EXPECT_EQ(reply.status, 400) << bad;
       EXPECT_EQ(reply.json()["error"]["code"], "BAD_REQUEST") << bad;
