@@ -59,12 +59,32 @@ StateDirGuard::StateDirGuard(const std::filesystem::path& state_dir) {
     return;
   }
   // Read-only: a file held open for writing would stop the dir's file system being remounted
-  // read-only under us (EBUSY), and flock needs no write access.
-  fd_ = ::openat(dir_fd, kLockName, O_RDONLY | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0644);
+  // read-only under us (EBUSY), and flock needs no write access. O_NONBLOCK: a FIFO planted as
+  // the lock must not block open() until a writer comes.
+  fd_ = ::openat(dir_fd, kLockName, O_RDONLY | O_CREAT | O_NOFOLLOW | O_NONBLOCK | O_CLOEXEC, 0644);
   const int open_error = errno;
   const std::string lock_path = (state_dir / kLockName).string();
+  // A lock that is not a regular file (a directory, a symlink, a FIFO) cannot be held, so a
+  // second daemon could not be kept out: refused, not run unlocked.
+  const std::string not_regular =
+      "refusing state dir " + state_dir.string() + ": " + lock_path +
+      " is not a regular file, so it cannot lock the dir against a second magcald; remove it";
   if (fd_ < 0) {
-    message_ = "cannot open " + lock_path + ": " + std::strerror(open_error);
+    if (open_error == EISDIR || open_error == ELOOP) {
+      outcome_ = Outcome::refused;
+      message_ = not_regular;
+    } else {
+      message_ = "cannot open " + lock_path + ": " + std::strerror(open_error);
+    }
+    ::close(dir_fd);
+    return;
+  }
+  struct stat lock_info {};
+  if (::fstat(fd_, &lock_info) != 0 || !S_ISREG(lock_info.st_mode)) {
+    outcome_ = Outcome::refused;
+    message_ = not_regular;
+    ::close(fd_);
+    fd_ = -1;
     ::close(dir_fd);
     return;
   }
@@ -90,7 +110,8 @@ StateDirGuard::StateDirGuard(const std::filesystem::path& state_dir) {
   // The holder's pid, for the message a second daemon prints (the lock itself is the flock).
   // On a failure the lock holds all the same; only the holder's name is missing.
   const std::string pid = std::to_string(::getpid()) + "\n";
-  const int writer = ::openat(dir_fd, kLockName, O_WRONLY | O_TRUNC | O_NOFOLLOW | O_CLOEXEC);
+  const int writer =
+      ::openat(dir_fd, kLockName, O_WRONLY | O_TRUNC | O_NOFOLLOW | O_NONBLOCK | O_CLOEXEC);
   if (writer >= 0) {
     (void)!::write(writer, pid.data(), pid.size());
     ::close(writer);

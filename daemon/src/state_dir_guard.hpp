@@ -14,7 +14,7 @@ class StateDirGuard {
   enum class Outcome {
     locked,       // ours for the process lifetime
     unavailable,  // the dir cannot be opened or written (collection runs in memory): no lock
-    refused,      // another user controls the dir: do not use it
+    refused,      // another user controls the dir, or its lock is not a regular file
     in_use,       // another process holds the lock
   };
 

@@ -15,9 +15,10 @@ struct Refusal {
   int exit_code = -1;
   std::string log;
 };
-Refusal run_to_exit(const fs::path& state) {
+Refusal run_to_exit(const fs::path& state, const std::vector<std::string>& extra = {}) {
   DaemonConfig config;
   config.args = {"--device", "/nonexistent/magcal-test-device"};
+  config.args.insert(config.args.end(), extra.begin(), extra.end());
   config.state_dir = state;
   DaemonProcess daemon(config);
   daemon.start();
@@ -55,6 +56,36 @@ TEST(StateDirLock, SecondDaemonOnTheSameStateDirExitsNamingTheHolder) {
   PtyPair pty2;
   auto third = daemon_on(pty2.slave_path(), {}, state);
   EXPECT_EQ(third->status()["session"]["stop_reason"], "daemon_restart") << third->log_text();
+}
+
+// A lock that is not a regular file cannot be held: two daemons would then share the dir.
+// A FIFO must be refused too, not block the daemon in open().
+TEST(StateDirLock, ALockThatIsNotARegularFileIsRefusedWithoutBlocking) {
+  struct Case {
+    const char* name;
+    void (*plant)(const fs::path& lock);
+  };
+  const Case cases[] = {
+      {"directory", [](const fs::path& lock) { fs::create_directory(lock); }},
+      {"fifo", [](const fs::path& lock) { ASSERT_EQ(::mkfifo(lock.c_str(), 0644), 0); }},
+      {"symlink",
+       [](const fs::path& lock) {
+         std::ofstream(lock.parent_path().parent_path() / "elsewhere") << "";
+         fs::create_symlink(lock.parent_path().parent_path() / "elsewhere", lock);
+       }},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.name);
+    TempDir dir("magcal-lock-type");
+    const fs::path state = dir.path() / "state";
+    fs::create_directory(state);
+    c.plant(state / "magcald.lock");
+    const Refusal refusal = run_to_exit(state);
+    EXPECT_EQ(refusal.exit_code, 1) << refusal.log;
+    EXPECT_NE(refusal.log.find("magcald.lock"), std::string::npos) << refusal.log;
+    EXPECT_NE(refusal.log.find("not a regular file"), std::string::npos) << refusal.log;
+    EXPECT_FALSE(fs::exists(state / "sessions"));
+  }
 }
 
 TEST(StateDirOwnership, WorldWritableStateDirWithoutStickyBitIsRefused) {
