@@ -26,7 +26,7 @@ add_library(magcald_core STATIC
   src/live_fit.cpp)
 target_include_directories(magcald_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(magcald_core
-  PRIVATE magcal_cli
+  PRIVATE magcal_cli magcal_input
   PUBLIC magcal_web magcal_protocol magcal_sim magcal_fit magcal_report
          Boost::boost nlohmann_json::nlohmann_json Eigen3::Eigen Threads::Threads util
   PRIVATE magcal_warnings)

@@ -2,12 +2,13 @@
 
 #include "magcal/cli/option_table.hpp"
 #include "magcal/enum_names.hpp"
+#include "magcal/input/small_file.hpp"
 #include "result_hook.hpp"
 
 #include <algorithm>
 #include <charconv>
 #include <cmath>
-#include <fstream>
+#include <sstream>
 #include <vector>
 
 namespace magcal::daemon {
@@ -176,8 +177,14 @@ void apply(Options& options, const std::string& key, const std::string& value,
 }  // namespace
 
 void apply_config_file(const std::string& path, Options& options) {
-  std::ifstream in(path);
-  if (!in) throw OptionsError("cannot read config file '" + path + "'");
+  // Read whole and bounded first: a FIFO, a device or a directory named by --config must stop
+  // start-up (or a reload) with a reason, never block it or read as an empty file.
+  std::istringstream in;
+  try {
+    in.str(input::read_small_file(path, input::kMaxConfigFileBytes).text);
+  } catch (const input::SmallFileError& error) {
+    throw OptionsError(std::string("config file: ") + error.what());
+  }
   std::string line;
   bool in_acceptance = false;  // after an [acceptance] line
   for (int number = 1; std::getline(in, line); ++number) {

@@ -88,6 +88,72 @@ TEST(StateDirLock, ALockThatIsNotARegularFileIsRefusedWithoutBlocking) {
   }
 }
 
+// What the daemon reads at start-up must be a small regular file: a FIFO would block open(), a
+// device or a huge file would be read without end, and a directory would read as empty.
+TEST(StartupFiles, AConfigOrTokenThatIsNotASmallRegularFileStopsStartup) {
+  TempDir dir("magcal-startup-files");
+  const fs::path fifo = dir.path() / "fifo";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  const fs::path huge = dir.path() / "huge.conf";
+  std::ofstream(huge) << "";
+  fs::resize_file(huge, 2 << 20);  // sparse: 2 MiB of NULs, beyond any config file
+  struct Case {
+    const char* option;
+    fs::path file;
+    const char* log;
+  };
+  const Case cases[] = {
+      {"--config", fifo, "not a regular file"},
+      {"--config", "/dev/null", "not a regular file"},
+      {"--config", dir.path(), "not a regular file"},
+      {"--config", huge, "larger than"},
+      {"--token-file", fifo, "not a regular file"},
+      {"--token-file", "/dev/null", "not a regular file"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(std::string(c.option) + " " + c.file.string());
+    const Refusal refusal = run_to_exit(dir.path() / "state", {c.option, c.file.string()});
+    EXPECT_EQ(refusal.exit_code, 2) << refusal.log;
+    EXPECT_NE(refusal.log.find(c.file.string()), std::string::npos) << refusal.log;
+    EXPECT_NE(refusal.log.find(c.log), std::string::npos) << refusal.log;
+  }
+}
+
+// SIGHUP re-reads the token on the event loop: a token file swapped for a FIFO must neither
+// freeze the loop nor drop the old token.
+TEST(StartupFiles, ATokenFileReplacedByAFifoIsRefusedOnReloadAndTheLoopGoesOn) {
+  TempDir dir("magcal-reload-fifo");
+  const fs::path token = dir.path() / "token";
+  std::ofstream(token) << "old-token\n";
+  fs::permissions(token, fs::perms::owner_read | fs::perms::owner_write);
+  PtyPair pty;
+  DaemonConfig config;
+  config.args = {"--device", pty.slave_path(), "--format",
+                 "binary",   "--token-file",   token.string()};
+  config.state_dir = dir.path() / "state";
+  DaemonProcess daemon(config);
+  daemon.set_token("old-token");
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 10s)) << daemon.log_text();
+  ASSERT_EQ(daemon.post("/start").status, 201);
+
+  fs::remove(token);
+  ASSERT_EQ(::mkfifo(token.c_str(), 0600), 0);
+  daemon.send_signal(SIGHUP);
+  ASSERT_TRUE(wait_until(
+      [&] { return daemon.log_text().find("the old token stays in use") != std::string::npos; },
+      10s))
+      << daemon.log_text();
+  EXPECT_NE(daemon.log_text().find("not a regular file"), std::string::npos) << daemon.log_text();
+  // The loop still reads the device: samples sent after the reload arrive.
+  Bridge bridge(4);
+  bridge.send(pty, 100);
+  EXPECT_TRUE(wait_until([&] { return session_samples(daemon) == 100; }, 10s)) << daemon.log_text();
+  EXPECT_EQ(http_get(daemon.port(), "/status", std::string("old-token")).status, 200);
+  expect_clean_exit(daemon);
+}
+
 TEST(StateDirOwnership, WorldWritableStateDirWithoutStickyBitIsRefused) {
   TempDir dir("magcal-perm");
   const fs::path state = dir.path() / "state";
