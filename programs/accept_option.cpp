@@ -1,12 +1,9 @@
 #include "accept_option.hpp"
 
-#include <cerrno>
 #include <cstdio>
-#include <cstring>
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 
+#include "input_error.hpp"
 #include "magcal/cli/option_table.hpp"
 
 namespace magcal::programs {
@@ -14,14 +11,10 @@ namespace magcal::programs {
 report::AcceptanceLimits read_accept_option(const std::string& text) {
   std::error_code error;
   if (std::filesystem::exists(text, error)) {
-    std::ifstream in(text);
-    if (!in)
-      throw report::AcceptanceError("--accept: cannot read '" + text +
-                                    "': " + std::strerror(errno));
-    std::ostringstream content;
-    content << in.rdbuf();
+    // A file's trouble is the file's (InputError, one line), not the command line's.
+    const std::string content = read_side_file("--accept", text);
     try {
-      return report::parse_acceptance_text(content.str());
+      return report::parse_acceptance_text(content);
     } catch (const report::AcceptanceError& e) {
       throw report::AcceptanceError("--accept " + text + ": " + e.what());
     }

@@ -11,7 +11,8 @@
 namespace magcal::programs {
 
 // An existing file is read; otherwise text holding '=' is a list. Throws
-// report::AcceptanceError saying which (and why) for anything else.
+// report::AcceptanceError saying which (and why) for anything else, InputError for a file that
+// cannot be read or is not a small regular file.
 report::AcceptanceLimits read_accept_option(const std::string& text);
 // The same, for an option table's setter: throws cli::UsageError with that message.
 report::AcceptanceLimits accept_argument(const std::string& text);

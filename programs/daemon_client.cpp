@@ -1,8 +1,8 @@
 #include "daemon_client.hpp"
 
-#include <fstream>
-
 #include <httplib.h>
+
+#include "input_error.hpp"
 
 #include "magcal/cli/option_table.hpp"
 
@@ -11,9 +11,11 @@ namespace magcal::programs {
 using nlohmann::json;
 
 std::string read_token_file(const std::string& path) {
-  std::ifstream in(path);
-  std::string line;
-  if (!in || !std::getline(in, line) || line.empty())
+  // magcald's bound: a token file is small, a larger one is the wrong file.
+  constexpr std::size_t kMaxTokenFileBytes = 4096;
+  const std::string text = read_side_file("--token-file", path, kMaxTokenFileBytes);
+  const std::string line = text.substr(0, text.find('\n'));
+  if (line.empty())
     throw DaemonError("--token-file " + path + ": cannot read a token (first line, non-empty)");
   return line;
 }

@@ -22,7 +22,8 @@ class DaemonError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-// The token of --token-file: the file's first line, non-empty. Throws DaemonError.
+// The token of --token-file: the first line, non-empty, of a small regular file. Throws
+// DaemonError, or InputError for a file that is not one.
 std::string read_token_file(const std::string& path);
 // The same, for an option table's setter: throws cli::UsageError with that message.
 std::string token_argument(const std::string& path);

@@ -2,7 +2,6 @@
 // (the same JSON as the daemon's /result) or an export of it on stdout.
 // Exit status: 0 a result (any verdict; with --accept: passed), 1 a refusal, 2 a usage or input
 // error, 3 a result that fails --accept.
-#include <cerrno>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
@@ -189,15 +188,7 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
 
 // The prior from an earlier `magcal fit` (or /result) JSON (report::prior_from_json).
 report::StoredPrior read_prior(const std::string& path) {
-  std::FILE* file = std::fopen(path.c_str(), "rb");
-  if (file == nullptr)
-    throw InputError("--prior: cannot open '" + path + "': " + std::strerror(errno));
-  std::string text;
-  char chunk[1 << 14];
-  std::size_t got = 0;
-  while ((got = std::fread(chunk, 1, sizeof chunk, file)) > 0) text.append(chunk, got);
-  std::fclose(file);
-  const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
+  const nlohmann::json j = nlohmann::json::parse(read_side_file("--prior", path), nullptr, false);
   try {
     return report::prior_from_json(j);
   } catch (const std::invalid_argument& error) {

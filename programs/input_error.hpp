@@ -6,9 +6,11 @@
 #include <cstdio>
 #include <exception>
 #include <stdexcept>
+#include <string>
 #include <string_view>
 
 #include "magcal/cli/option_table.hpp"
+#include "magcal/input/small_file.hpp"
 
 namespace magcal::programs {
 
@@ -16,6 +18,17 @@ class InputError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };
+
+// The whole text of a side file of a command (a result JSON, acceptance limits, a token), when
+// it is a regular file of at most `max_bytes`; otherwise an InputError "OPTION: PATH: why".
+inline std::string read_side_file(std::string_view option, const std::string& path,
+                                  std::size_t max_bytes = input::kMaxJsonFileBytes) {
+  try {
+    return input::read_small_file(path, max_bytes).text;
+  } catch (const input::SmallFileError& error) {
+    throw InputError(std::string(option) + ": " + error.what());
+  }
+}
 
 // Runs a command's body and turns what it throws into a message on stderr and exit status 2:
 // a UsageError with the usage line, an InputError as "PROGRAM: MESSAGE", any other exception

@@ -11,7 +11,6 @@
 #include <fstream>
 #include <iostream>
 #include <optional>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -101,11 +100,8 @@ VerifyOptions parse_arguments(int argc, char** argv) {
 }
 
 nlohmann::json read_result(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw InputError("cannot open '" + path + "': " + std::strerror(errno));
-  std::ostringstream text;
-  text << in.rdbuf();
-  nlohmann::json result = nlohmann::json::parse(text.str(), nullptr, false);
+  nlohmann::json result =
+      nlohmann::json::parse(read_side_file("--calibration", path), nullptr, false);
   if (result.is_discarded()) throw InputError(path + ": not JSON");
   return result;
 }

@@ -99,7 +99,12 @@ class FitCommand : public ::testing::Test {
 
   // Runs `magcal fit ARGS...` with stdin from `stdin_path`.
   RunResult run(const std::vector<std::string>& args, const fs::path& stdin_path = "/dev/null") {
-    std::string command = shell_quote(MAGCAL_PATH) + " fit";
+    return run_tool("fit", args, stdin_path);
+  }
+  // Runs `magcal TOOL ARGS...` the same way.
+  RunResult run_tool(const std::string& tool, const std::vector<std::string>& args,
+                     const fs::path& stdin_path = "/dev/null") {
+    std::string command = shell_quote(MAGCAL_PATH) + " " + tool;
     for (const std::string& arg : args) command += " " + shell_quote(arg);
     const fs::path out = dir_ / "stdout.txt";
     const fs::path err = dir_ / "stderr.txt";
@@ -278,6 +283,31 @@ TEST_F(FitCommand, ABrokenPriorFileIsAnInputError) {
   const RunResult missing = run({"--prior", (dir_ / "none.json").string(), kBazhin});
   EXPECT_EQ(missing.exit_status, 2);
   EXPECT_NE(missing.err.find("none.json"), std::string::npos) << missing.err;
+}
+
+// The side files of fit and verify (a prior, a stored result, acceptance limits) are small
+// regular files: a directory or a device is named as such (it used to read as empty, and
+// /dev/zero until memory ran out), and a file beyond the bound is refused unread.
+TEST_F(FitCommand, SideFilesThatAreNotSmallRegularFilesAreRefusedInOneLine) {
+  const fs::path huge = write_file("huge.json", "");
+  fs::resize_file(huge, (std::size_t{16} << 20) + 1);  // sparse, one byte past the bound
+  struct Case {
+    const char* tool;
+    const char* option;
+  };
+  const Case cases[] = {{"fit", "--prior"}, {"fit", "--accept"}, {"verify", "--calibration"}};
+  const std::pair<fs::path, const char*> files[] = {
+      {dir_, "not a regular file"}, {"/dev/null", "not a regular file"}, {huge, "larger than"}};
+  for (const Case& c : cases) {
+    for (const auto& [file, why] : files) {
+      SCOPED_TRACE(std::string(c.tool) + " " + c.option + " " + file.string());
+      const RunResult r = run_tool(c.tool, {c.option, file.string(), kBazhin});
+      EXPECT_EQ(r.exit_status, 2) << r.err;
+      EXPECT_NE(r.err.find(file.string() + ": " + why), std::string::npos) << r.err;
+      EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+      EXPECT_EQ(r.out, "");
+    }
+  }
 }
 
 TEST_F(FitCommand, StdinGivesTheSameResultAsTheFile) {
