@@ -505,6 +505,7 @@ json SessionStore::storage_json_locked() const {
           {"state_dir", state_dir_.root().string()},
           {"error", storage_error_ ? json(*storage_error_) : json(nullptr)},
           {"set_aside", set_aside_},
+          {"unreadable", unreadable_},
           {"torn_lines_dropped", torn_lines_dropped_}};
 }
 
@@ -530,13 +531,16 @@ void SessionStore::load() {
     std::lock_guard lock(mutex_);
     for (auto& entry : loaded.sessions) {
       auto s = std::make_unique<Stored>(std::move(entry.session));
-      if (entry.recovered) changed_locked(*s);  // sync() below rewrites its session.json
+      // sync() below rewrites a recovered session's session.json, unless a file of it could
+      // not be read: what was read of it is not the session.
+      if (entry.recovered && !entry.keep_files) changed_locked(*s);
       sessions_.push_back(std::move(s));
     }
     latest_ = std::move(loaded.latest);
     result_seq_ = std::max(result_seq_, loaded.result_seq);
     next_session_number_ = std::max(next_session_number_, loaded.next_session_number);
     set_aside_ = std::move(loaded.set_aside);
+    unreadable_ = std::move(loaded.unreadable);
     torn_lines_dropped_ = loaded.torn_lines_dropped;
     for (const auto& error : loaded.errors) storage_failed_locked(error);
   }

@@ -186,7 +186,8 @@ class SessionStore {
   // storage health
   bool storage_ok_ = true;
   std::optional<std::string> storage_error_;
-  std::vector<std::string> set_aside_;  // files renamed *.corrupt-*
+  std::vector<std::string> set_aside_;   // files renamed *.corrupt-*
+  std::vector<std::string> unreadable_;  // files left in place at load, unreadable (why)
   std::uint64_t torn_lines_dropped_ = 0;
 };
 

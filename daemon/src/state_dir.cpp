@@ -136,12 +136,19 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
   bool needs_recovery = false;  // the session was collecting, or its session.json is unusable
 
   const fs::path session_file = directory / kSessionFile;
-  const auto text = storage::read_small_file(session_file);
+  const storage::StateFileText read = storage::read_state_file(session_file);
+  const std::optional<std::string>& text = read.text;
   const json saved = text ? json::parse(*text, nullptr, false) : json();
   const bool valid = saved.is_object() && string_field(saved, "id") == id &&
                      saved.contains("state") && saved["state"].is_string();
   if (!valid) {
-    if (text) {
+    if (read.error && !read.not_a_file) {
+      // Not readable by us (EACCES): served as rebuilt from its samples, but not rewritten.
+      log::warning("state dir: " + *read.error + "; left in place, session " + id +
+                   " is rebuilt from its samples in memory only");
+      into.unreadable.push_back(*read.error);
+      entry.keep_files = true;
+    } else if (text) {
       log::warning("state dir: " + session_file.string() + " is damaged; set aside as " +
                    set_aside(session_file, into) + ", the session is rebuilt from its samples");
     } else {
@@ -198,11 +205,16 @@ void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) con
   Session& s = entry.session;
   const fs::path samples_file = session_file(s.id, kSamplesFile).full();
   storage::LoadedSamples loaded = storage::read_samples_csv(samples_file);
-  std::error_code missing;
-  if (loaded.error &&
-      fs::symlink_status(samples_file, missing).type() != fs::file_type::not_found && !missing) {
-    // Unreadable (e.g. not a regular file): set it aside like any damaged file.
+  if (loaded.error && loaded.not_a_file) {
+    // Not a regular file: set it aside like any damaged file.
     log::warning("state dir: " + *loaded.error + "; set aside as " + set_aside(samples_file, into));
+  } else if (loaded.error) {
+    // Not readable by us (EACCES, EIO): the samples may be intact, so the file stays as it is
+    // and the session is not rewritten from the nothing read; readable again, it loads whole.
+    log::warning("state dir: " + *loaded.error + "; left in place, session " + s.id +
+                 " is served without its samples until it is readable");
+    into.unreadable.push_back(*loaded.error);
+    entry.keep_files = true;
   }
   if (loaded.torn_lines > 0) {
     into.torn_lines_dropped += loaded.torn_lines;

@@ -54,19 +54,22 @@ class StateDir {
   struct Loaded {
     struct Entry {
       Session session;
-      bool recovered = false;  // rebuilt or stopped at load: its session.json must be rewritten
+      bool recovered = false;   // rebuilt or stopped at load: its session.json must be rewritten
+      bool keep_files = false;  // a file of it could not be read: write nothing of it at load
     };
     std::vector<Entry> sessions;  // oldest first by recorded start; only the newest has samples
     std::optional<LatestResult> latest;
     std::uint64_t result_seq = 0;           // the highest result_seq of any file
     std::uint64_t next_session_number = 1;  // above every session id's counter
     std::vector<std::string> set_aside;     // files renamed *.corrupt-* (their new names)
+    std::vector<std::string> unreadable;    // files left in place that could not be read (why)
     std::uint64_t torn_lines_dropped = 0;
     std::vector<std::string> errors;  // storage failures (the dir unreadable, a cut that failed)
   };
 
   // Reads the sessions, the newest session's samples and the results. Never throws for bad
-  // files: each is set aside, logged and listed in Loaded::set_aside.
+  // files: each is set aside, logged and listed in Loaded::set_aside; a file that is there but
+  // cannot be read (EACCES) is left alone, logged and listed in Loaded::unreadable.
   Loaded load() const;
 
  private:

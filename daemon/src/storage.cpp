@@ -268,11 +268,13 @@ bool parse_line(const char* begin, const char* end, Eigen::Vector3d& sample) {
 
 LoadedSamples read_samples_csv(const fs::path& path) {
   LoadedSamples loaded;
-  const auto text = read_small_file(path);
-  if (!text) {
-    loaded.error = "cannot read " + path.string();
+  StateFileText file = read_state_file(path);
+  if (!file.text) {
+    loaded.error = std::move(file.error);
+    loaded.not_a_file = file.not_a_file;
     return loaded;
   }
+  const std::optional<std::string>& text = file.text;
   const char* cursor = text->data();
   const char* const end = cursor + text->size();
   bool first = true;
@@ -311,17 +313,47 @@ std::optional<std::string> truncate_file(const StatePath& path, std::size_t size
   return std::nullopt;
 }
 
+StateFileText read_state_file(const fs::path& path) {
+  StateFileText file;
+  // O_NONBLOCK: a FIFO planted in the state dir must not block start-up in open().
+  const Fd fd(::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_NOCTTY | O_CLOEXEC));
+  if (fd.get() < 0) {
+    const int open_error = errno;
+    if (open_error == ENOENT || open_error == ENOTDIR) return file;
+    file.not_a_file = open_error == ELOOP;  // a symlink loop
+    file.error = errno_message("cannot read " + path.string(), open_error);
+    return file;
+  }
+  struct stat info {};
+  if (::fstat(fd.get(), &info) != 0) {
+    file.error = errno_message("cannot read " + path.string(), errno);
+    return file;
+  }
+  if (!S_ISREG(info.st_mode)) {
+    file.not_a_file = true;
+    file.error = "cannot read " + path.string() + ": not a regular file";
+    return file;
+  }
+  std::string text(static_cast<std::size_t>(info.st_size), '\0');
+  std::size_t used = 0;
+  while (true) {
+    if (used == text.size()) text.resize(used + 65536);
+    const ssize_t got = ::read(fd.get(), text.data() + used, text.size() - used);
+    if (got < 0 && errno == EINTR) continue;
+    if (got < 0) {
+      file.error = errno_message("cannot read " + path.string(), errno);
+      return file;
+    }
+    if (got == 0) break;
+    used += static_cast<std::size_t>(got);
+  }
+  text.resize(used);
+  file.text = std::move(text);
+  return file;
+}
+
 std::optional<std::string> read_small_file(const fs::path& path) {
-  // An ifstream opens a directory without complaint on Linux and the copy then fails with
-  // EISDIR into the ostringstream's state, not the ifstream's: check both.
-  std::error_code error;
-  if (!fs::is_regular_file(path, error)) return std::nullopt;
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return std::nullopt;
-  std::ostringstream text;
-  if (in.peek() != std::ifstream::traits_type::eof()) text << in.rdbuf();
-  if (in.bad() || !text) return std::nullopt;
-  return text.str();
+  return read_state_file(path).text;
 }
 
 }  // namespace magcal::daemon::storage

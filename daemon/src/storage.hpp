@@ -72,7 +72,8 @@ struct LoadedSamples {
   std::size_t torn_lines = 0;  // an unterminated last line (the process died mid-write): dropped
   std::size_t bad_lines = 0;   // malformed complete lines: dropped (the file is damaged)
   std::size_t complete_bytes = 0;    // length of the file up to its last newline
-  std::optional<std::string> error;  // the file could not be read at all
+  std::optional<std::string> error;  // the file is there but could not be read at all
+  bool not_a_file = false;  // with error: it is no regular file (damage) rather than unreadable
 };
 
 LoadedSamples read_samples_csv(const std::filesystem::path& path);
@@ -80,7 +81,16 @@ LoadedSamples read_samples_csv(const std::filesystem::path& path);
 // Cuts `path` to `size` bytes (an unterminated last line off, so no restart counts it again).
 std::optional<std::string> truncate_file(const StatePath& path, std::size_t size);
 
-// Reads a whole small file; nullopt if it cannot be read.
+// A state file read whole. A file that is there but cannot be opened or read (EACCES, EIO) is
+// a problem of access, not damage: `error` says why, and the caller leaves the file alone.
+struct StateFileText {
+  std::optional<std::string> text;   // the content of a regular file
+  std::optional<std::string> error;  // there, but not readable: "cannot read PATH: why"
+  bool not_a_file = false;           // there, but a directory, FIFO, device: damage
+};
+StateFileText read_state_file(const std::filesystem::path& path);
+
+// Reads a whole small file; nullopt if it is missing or cannot be read.
 std::optional<std::string> read_small_file(const std::filesystem::path& path);
 
 }  // namespace magcal::daemon::storage

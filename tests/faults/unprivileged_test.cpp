@@ -101,5 +101,62 @@ TEST(UnprivilegedStateDir, ModeZeroAtStartCollectsInMemoryAndSaysWhy) {
   expect_clean_exit(*daemon);
 }
 
+// A state file the daemon may not read is a permission problem, not damage: it stays where it
+// is, untouched (not set aside, not rewritten), and is reported; once it is readable again the
+// session is all back.
+TEST(UnprivilegedStateDir, AnUnreadableSessionFileIsReportedAndLeftInPlaceNotSetAside) {
+  ASSERT_NE(::geteuid(), 0u) << "run as an unprivileged user: root ignores the mode bits";
+  for (const char* name : {"samples.csv", "session.json"}) {
+    SCOPED_TRACE(name);
+    TempDir dir("magcal-unreadable");
+    const fs::path state = dir.path() / "state";
+    fs::create_directory(state);
+    std::string id;
+    {
+      PtyPair pty;
+      auto daemon = daemon_on(pty.slave_path(), {}, state);
+      const auto started = daemon->post("/start");
+      ASSERT_EQ(started.status, 201) << started.body;
+      id = started.json()["id"];
+      Bridge bridge(7);
+      bridge.send(pty, 150);
+      ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 150; }, 10s));
+      ASSERT_EQ(daemon->post("/stop").status, 200);
+      expect_clean_exit(*daemon);
+    }
+    const fs::path session_dir = state / "sessions" / id;
+    const fs::path file = session_dir / name;
+    const std::string before = read_text(file);
+    set_mode(file, 0);
+    {
+      PtyPair pty;
+      auto daemon = daemon_on(pty.slave_path(), {}, state);
+      const json storage = daemon->status()["storage"];
+      EXPECT_EQ(storage["set_aside"], json::array()) << storage.dump();
+      ASSERT_TRUE(storage["unreadable"].is_array()) << storage.dump();
+      ASSERT_EQ(storage["unreadable"].size(), 1u) << storage.dump();
+      const std::string why = storage["unreadable"][0];
+      EXPECT_NE(why.find(file.string()), std::string::npos) << why;
+      EXPECT_NE(why.find("Permission denied"), std::string::npos) << why;
+      EXPECT_NE(daemon->log_text().find("Permission denied"), std::string::npos)
+          << daemon->log_text();
+      EXPECT_EQ(daemon->get("/sessions/" + id).status, 200);
+      expect_clean_exit(*daemon);
+    }
+    for (const auto& entry : fs::directory_iterator(session_dir))
+      EXPECT_EQ(entry.path().filename().string().find(".corrupt-"), std::string::npos)
+          << entry.path();
+    set_mode(file, 0600);
+    EXPECT_EQ(read_text(file), before);
+    PtyPair pty;
+    auto daemon = daemon_on(pty.slave_path(), {}, state);
+    const json session = daemon->get("/sessions/" + id).json();
+    EXPECT_EQ(session["samples"], 150) << session.dump();
+    EXPECT_EQ(session["state"], "stopped") << session.dump();
+    EXPECT_EQ(daemon->status()["storage"]["unreadable"], json::array());
+    expect_clean_exit(*daemon);
+  }
+}
+
 }  // namespace
 }  // namespace magcal::faults
