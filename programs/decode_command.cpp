@@ -58,11 +58,11 @@ const std::vector<cli::Option<DecodeCommandOptions>>& decode_options() {
          o.decoder.chip = *chip;
        }},
       {{"units", "U", "counts; motioncal: its 0.1 uT integers",
-        "unit of the output: counts, ut, gauss or mg (binary: each frame by its own gain; "
-        "motioncal: from 0.1 uT; ascii: from --input-units when that is ut, gauss or mg, else "
+        "unit of the output: counts, uT, gauss or mG (binary: each frame by its own gain; "
+        "motioncal: from 0.1 uT; ascii: from --input-units when that is uT, gauss or mG, else "
         "unchanged)"},
        [](O& o, V v) { o.decoder.units = parse_known_units(v); }},
-      {{"input-units", "U", "counts", "what ascii lines carry: counts, ut, gauss or mg"},
+      {{"input-units", "U", "counts", "what ascii lines carry: counts, uT, gauss or mG"},
        [](O& o, V v) { o.decoder.text_units = parse_known_units(v); }},
       {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
   };

@@ -65,9 +65,14 @@ double parse_positive_number(const std::string& text) {
   return value;
 }
 
+// --units and --input-units name one fact: a second that disagrees is an error, not a silent
+// override by whichever came last.
 void set_units(FitCommandOptions& options, const std::string& text) {
   const auto units = report::parse_units(text);
   if (!units) throw std::invalid_argument("is not one of " + unit_names());
+  if (options.fit.units != report::Units::unknown && options.fit.units != *units)
+    throw std::invalid_argument(std::string("contradicts the unit given before (") +
+                                report::to_string(options.fit.units) + ")");
   options.fit.units = *units;
 }
 
@@ -129,8 +134,8 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
          o.format = *format;
        }},
       {{"units", "U", "",
-        "unit of the input: counts, ut, gauss or mg. Checks the fitted field against Earth's; "
-        "the autopilot exports need ut, gauss or mg"},
+        "unit of the input: counts, uT, gauss or mG. Checks the fitted field against Earth's; "
+        "the autopilot exports need uT, gauss or mG"},
        set_units},
       {{"input-units", "U", "", "the same as --units"}, set_units},
       {{"driver", "D", "hmc5883l",

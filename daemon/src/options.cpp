@@ -81,7 +81,7 @@ const std::vector<cli::Option<Options>>& option_table() {
          o.chip = *chip;
        }},
       {{"units", "U", "ut",
-        "unit samples are stored and fitted in: ut, gauss, mg, or counts (binary frames are "
+        "unit samples are stored and fitted in: uT, gauss, mG, or counts (binary frames are "
         "converted by their own gain)"},
        [](Options& o, const std::string& v) {
          const auto units = protocol::parse_units(v);
@@ -89,7 +89,7 @@ const std::vector<cli::Option<Options>>& option_table() {
            throw std::invalid_argument("expected one of " + unit_names());
          o.units = *units;
        }},
-      {{"input-units", "U", "counts", "what ascii lines carry: counts, ut, gauss or mg"},
+      {{"input-units", "U", "counts", "what ascii lines carry: counts, uT, gauss or mG"},
        [](Options& o, const std::string& v) {
          const auto units = protocol::parse_units(v);
          if (!units || *units == protocol::Units::unknown)

@@ -214,6 +214,12 @@ TEST_F(FitCommand, MotionCalRawLinesAreFittedInMicrotesla) {
     EXPECT_NEAR(j.at("calibration").at("field_radius").get<double>(), 48.0, 0.05);
     EXPECT_NEAR(j.at("calibration").at("b")[1].get<double>(), -30.0, 0.05);
   }
+  const RunResult both = run({"--units", "ut", "--input-units", "gauss", path.string()});
+  EXPECT_EQ(both.exit_status, 2);
+  EXPECT_NE(both.err.find("--input-units 'gauss' contradicts the unit given before (uT)"),
+            std::string::npos)
+      << both.err;
+  EXPECT_EQ(run({"--units", "ut", "--input-units", "uT", path.string()}).exit_status, 0);
   const RunResult gauss = run({"--units", "gauss", path.string()});
   EXPECT_EQ(gauss.exit_status, 2);
   EXPECT_NE(gauss.err.find("MotionCal Raw: lines carry 0.1 uT"), std::string::npos) << gauss.err;
