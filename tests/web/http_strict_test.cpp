@@ -130,6 +130,25 @@ TEST_F(HttpStrictTest, EveryOriginAndSecFetchSiteValueIsChecked) {
   EXPECT_EQ(twice.read_reply().status, 201);
 }
 
+// A query parameter given twice has no one meaning: a 400 before any route sees it, whichever
+// the route; each given once is served.
+TEST_F(HttpStrictTest, AQueryParameterGivenTwiceIsRefused) {
+  RunningServer server(service, {});
+  const std::string host = "127.0.0.1:" + std::to_string(server.port());
+  for (const std::string target : {"/results?since=1&since=2", "/result?format=c&format=px4",
+                                   "/samples?from=0&from=5", "/status?a=1&b=2&a=3"}) {
+    SCOPED_TRACE(target);
+    RawConnection conn(server.port());
+    conn.send("GET " + target + " HTTP/1.1\r\nHost: " + host + "\r\nConnection: close\r\n\r\n");
+    const HttpReply reply = conn.read_reply();
+    EXPECT_EQ(reply.status, 400) << reply.head << reply.body;
+    EXPECT_NE(reply.body.find("given more than once"), std::string::npos) << reply.body;
+  }
+  RawConnection once(server.port());
+  once.send("GET /status?a=1&b=2 HTTP/1.1\r\nHost: " + host + "\r\nConnection: close\r\n\r\n");
+  EXPECT_EQ(once.read_reply().status, 200);
+}
+
 // An Origin header with no value names no origin, so it is not this server's; an empty
 // Sec-Fetch-Site is neither "same-origin" nor "none".
 TEST_F(HttpStrictTest, AnEmptyOriginOrSecFetchSiteIsRefused) {

@@ -631,6 +631,16 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
     set_error(res, 400, "BAD_REQUEST", why);
     return HandlerResponse::Handled;
   }
+  // A parameter given twice (?since=1&since=2) has no one meaning: a reply that took the first
+  // would answer a question nobody asked.
+  for (auto it = req.params.begin(); it != req.params.end();
+       it = req.params.upper_bound(it->first)) {
+    if (req.params.count(it->first) > 1) {
+      set_error(res, 400, "BAD_REQUEST",
+                "query parameter '" + printable(it->first) + "' is given more than once");
+      return HandlerResponse::Handled;
+    }
+  }
   const Route found = resolve(req.path);
   const BodyCheck body_check = check_body(req, options.max_body_bytes);
   if (body_check.status != 0) {
