@@ -454,8 +454,11 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
   const std::size_t minimum = min_samples(model);
   const std::size_t n = samples.size();
   OutlierRounds rounds(samples, start);
-  // The fit that belongs to the selection held in `rounds`.
-  std::optional<InputEllipsoid> fitted = current_is_model ? current : std::nullopt;
+  // The fit that belongs to the selection held in `rounds`, once have_fit. A value and a flag,
+  // not an optional: GCC 12 for aarch64 takes the optional's copy for a read of uninitialised
+  // memory (-Wmaybe-uninitialized, a false positive) and a -Werror build stops.
+  InputEllipsoid fitted = *current;
+  bool have_fit = current_is_model;
   for (int iteration = 0; iteration < kMaxOutlierIterations; ++iteration) {
     rounds.measure(*current);
     double limit = 0;
@@ -470,23 +473,24 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
     }
     OutlierRounds::Proposal next = rounds.propose(limit);
     if (next.kept < minimum) break;
-    if (iteration > 0 && next.changed == 0 && fitted) break;
+    if (iteration > 0 && next.changed == 0 && have_fit) break;
     Solved refit = solve_moments(total_of(next.groups), model, scaling, std::nullopt);
     if (!refit.ellipsoid) {
-      if (fitted) break;  // keep the last good selection and its fit
+      if (have_fit) break;  // keep the last good selection and its fit
       out.refusal = refit.refusal;
       return out;
     }
     rounds.accept(std::move(next));
     current = refit.ellipsoid;
-    fitted = refit.ellipsoid;
+    fitted = *refit.ellipsoid;
+    have_fit = true;
   }
-  if (!fitted) {
+  if (!have_fit) {
     out.refusal = first.refusal;
     return out;
   }
   out.fit =
-      RobustFit{*fitted, rounds.groups(), rounds.selection(), rounds.selected_count(), scaling};
+      RobustFit{fitted, rounds.groups(), rounds.selection(), rounds.selected_count(), scaling};
   return out;
 }
 
