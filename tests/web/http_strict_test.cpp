@@ -36,6 +36,53 @@ TEST_F(HttpStrictTest, AMalformedRequestIsAnsweredAndItsConnectionClosed) {
   EXPECT_EQ(service.count("start"), 0U) << "a smuggled request started a session";
 }
 
+// Header lines httplib 0.11.4 would skip without a word: a proxy that reads them otherwise (an
+// unfolded "Transfer-Encoding: chunked") would frame the body differently from us.
+TEST_F(HttpStrictTest, AHeaderLineHttplibWouldSkipIsRefused) {
+  RunningServer server(service, {});
+  for (const std::string lines : {
+           "BadLine\r\n",                         // no colon
+           "X-A: 1\r\n folded\r\n",               // obs-fold with a space
+           "X-A: 1\r\n\tfolded\r\n",              // obs-fold with a tab
+           "Transfer-Encoding:\r\n chunked\r\n",  // what a proxy would unfold
+       }) {
+    SCOPED_TRACE(lines);
+    RawConnection conn(server.port());
+    conn.send("POST /start HTTP/1.1\r\nHost: 127.0.0.1\r\n" + lines + "Content-Length: 0\r\n\r\n" +
+              kSmuggled);
+    const HttpReply reply = conn.read_reply();
+    EXPECT_EQ(reply.status, 400) << reply.head << reply.body;
+    EXPECT_EQ(reply.json()["error"]["code"], "BAD_REQUEST");
+    EXPECT_EQ(lower(reply.header("Connection")), "close");
+    EXPECT_TRUE(conn.closed_by_server(5000ms));
+  }
+  EXPECT_EQ(service.count("start"), 0U) << "a request with a skipped line started a session";
+}
+
+// A head written with lone LFs is refused at once, not left to wait for a CRLF CRLF until the
+// header timeout: httplib would skip every such line.
+TEST_F(HttpStrictTest, AHeadWithLoneLineFeedsIsRefusedAtOnce) {
+  ServerOptions options;
+  options.read_timeout = std::chrono::hours(1);  // a 408 would never come in the test's time
+  RunningServer server(service, options);
+  for (const std::string head : {
+           "GET /status HTTP/1.1\nHost: 127.0.0.1\n\n",
+           "GET /status HTTP/1.1\r\nHost: 127.0.0.1\n\r\n",
+       }) {
+    SCOPED_TRACE(head);
+    RawConnection conn(server.port());
+    conn.send(head);
+    const HttpReply reply = conn.read_reply();
+    EXPECT_EQ(reply.status, 400) << reply.head << reply.body;
+    EXPECT_EQ(reply.json()["error"]["code"], "BAD_REQUEST");
+    EXPECT_TRUE(conn.closed_by_server(5000ms));
+  }
+  EXPECT_EQ(service.count("status"), 0U);
+  RawConnection ok(server.port());
+  ok.send("GET /status HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n");
+  EXPECT_EQ(ok.read_reply().status, 200);
+}
+
 TEST_F(HttpStrictTest, AHostThatIsNotAPlainHostAndPortIsRefused) {
   RunningServer server(service, {});
   for (const std::string host : {

@@ -71,6 +71,8 @@ bool send_all(int fd, const char* data, std::size_t size, std::chrono::milliseco
 
 const char* reason_phrase(int status) {
   switch (status) {
+    case 400:
+      return "Bad Request";
     case 408:
       return "Request Timeout";
     case 414:
@@ -117,6 +119,18 @@ std::string address_text(const sockaddr_storage& addr, int& port) {
     port = ntohs(in6.sin6_port);
   }
   return text;
+}
+
+// Whether `text` has an LF not preceded by CR (`before` is the byte before text). RFC 9112 §2.2
+// lets a recipient take a lone LF for a line end; httplib 0.11.4 instead skips such a line, so a
+// request written with lone LFs would wait for a CRLF CRLF that never comes (a 408 after the
+// timeout) and a header another parser reads would be dropped here. Both are refused at once.
+bool has_bare_lf(std::string_view text, char before) {
+  for (const char c : text) {
+    if (c == '\n' && before != '\r') return true;
+    before = c;
+  }
+  return false;
 }
 
 }  // namespace
@@ -220,9 +234,15 @@ ssize_t ConnectionStream::read(char* ptr, size_t size) {
   std::memcpy(ptr, buffer_ + read_pos_, n);
   read_pos_ += n;
   if (phase_ == Phase::headers) {
+    const char before = head_.empty() ? '\0' : head_.back();
     header_bytes_ += n;
     head_.append(ptr, n);
     header_lines_ += static_cast<std::size_t>(std::count(ptr, ptr + n, '\n'));
+    if (has_bare_lf({ptr, n}, before)) {
+      ++counters_.header_bare_lf;
+      reject(400, "BAD_REQUEST", "a line of the request head ends in LF without CR (CRLF needed)");
+      return -1;
+    }
   }
   return static_cast<ssize_t>(n);
 }
@@ -449,6 +469,7 @@ bool ConnectionServer::ready_for_worker(Connection& conn) {
   }
   if (peeked.find(kHeaderEnd) != std::string_view::npos) return true;
   if (peeked.size() >= limits_.max_header_bytes) return true;  // the worker answers 414/431
+  if (has_bare_lf(peeked, '\0')) return true;                  // the worker answers 400
   // Incomplete: wake again only when more than what is there now has arrived.
   set_receive_low_water(fd, kernel_bytes + 1);
   conn.raised_lowat = true;

@@ -71,6 +71,7 @@ struct ConnectionCounters {
   std::atomic<std::uint64_t> refused_busy{0};      // worker queue full: 503
   std::atomic<std::uint64_t> header_too_large{0};  // 414/431 answered by the stream
   std::atomic<std::uint64_t> header_timeout{0};    // 408 answered by the stream
+  std::atomic<std::uint64_t> header_bare_lf{0};    // 400 answered by the stream
   std::atomic<std::uint64_t> idle_closed{0};       // keep-alive timeout
   std::atomic<std::int64_t> open{0};               // gauge
 };
@@ -101,7 +102,7 @@ class ConnectionStream final : public httplib::Stream {
   // The reply now being written may take longer than reply_timeout (an event stream).
   void allow_unbounded_reply() { unbounded_reply_ = true; }
   bool write_failed() const { return write_failed_; }  // timed out or reset: abort the socket
-  // True once the stream has answered (414/431/408) and the connection is to be closed.
+  // True once the stream has answered (400/414/431/408) and the connection is to be closed.
   bool rejected() const { return rejected_status_ != 0; }
   int rejected_status() const { return rejected_status_; }
   int fd() const { return fd_; }

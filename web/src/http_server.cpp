@@ -323,8 +323,44 @@ bool valid_host_header(std::string_view host) {
          std::all_of(port.begin(), port.end(), [](char c) { return c >= '0' && c <= '9'; });
 }
 
-// Why a request's header block is malformed, or empty when it is not.
-std::string malformed_headers(const Request& req) {
+// Calls f(line) for each header line of a request head (the request line and the blank line
+// that ends the head excluded), its CRLF cut off. Lone LFs never get here (the stream refuses
+// them), so lines are split at LF and a CR before it is dropped.
+template <typename F>
+void for_each_header_line(std::string_view head, F&& f) {
+  std::size_t end = head.find('\n');  // past the request line
+  while (end != std::string_view::npos) {
+    const std::size_t start = end + 1;
+    end = head.find('\n', start);
+    std::string_view line = head.substr(start, end == std::string_view::npos ? end : end - start);
+    if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+    if (line.empty()) return;  // the blank line that ends the headers
+    f(line);
+  }
+}
+
+// What is wrong with the header lines of a request head that httplib 0.11.4 passes over
+// without a word, or empty. It skips a line without a colon, and so a folded continuation line
+// (obs-fold, which RFC 9112 §5.2 lets a server refuse with 400): a proxy in front that unfolds
+// "Transfer-Encoding:\r\n chunked" would frame the body by chunks while we framed it by
+// Content-Length, and the rest would run as a request of its own.
+std::string malformed_header_lines(std::string_view head) {
+  std::string why;
+  for_each_header_line(head, [&why](std::string_view line) {
+    if (!why.empty()) return;
+    if (line.front() == ' ' || line.front() == '\t') {
+      why = "a folded header line (obsolete line folding): '" + printable(line) + "'";
+    } else if (line.find(':') == std::string_view::npos) {
+      why = "a header line without a colon: '" + printable(line) + "'";
+    }
+  });
+  return why;
+}
+
+// Why a request's header block is malformed, or empty when it is not; `head` is the block as
+// received, before httplib parsed it.
+std::string malformed_headers(std::string_view head, const Request& req) {
+  if (std::string why = malformed_header_lines(head); !why.empty()) return why;
   for (const auto& [name, value] : req.headers) {
     if (!valid_header_name(name)) return "malformed header name '" + printable(name) + "'";
   }
@@ -367,25 +403,18 @@ bool equal_ignoring_case(std::string_view a, std::string_view b) {
 // must see that one was sent: those of the headers it reads are put back, empty, from the head.
 void restore_empty_headers(std::string_view head, Request& req) {
   constexpr std::string_view checked[] = {"Origin", "Sec-Fetch-Site"};
-  std::size_t end = head.find('\n');  // past the request line
-  while (end != std::string_view::npos) {
-    const std::size_t start = end + 1;
-    end = head.find('\n', start);
-    std::string_view line = head.substr(start, end == std::string_view::npos ? end : end - start);
-    while (!line.empty() && (line.back() == '\r' || line.back() == ' ' || line.back() == '\t')) {
-      line.remove_suffix(1);
-    }
-    if (line.empty()) return;  // the blank line that ends the headers
+  for_each_header_line(head, [&req, &checked](std::string_view line) {
+    while (!line.empty() && (line.back() == ' ' || line.back() == '\t')) line.remove_suffix(1);
     const std::size_t colon = line.find(':');
-    if (colon == std::string_view::npos) continue;
+    if (colon == std::string_view::npos) return;
     const std::string_view value = line.substr(colon + 1);
     if (!std::all_of(value.begin(), value.end(), [](char c) { return c == ' ' || c == '\t'; })) {
-      continue;
+      return;
     }
     for (const std::string_view name : checked) {
       if (equal_ignoring_case(line.substr(0, colon), name)) req.headers.emplace(name, "");
     }
-  }
+  });
 }
 
 }  // namespace
@@ -624,9 +653,11 @@ void HttpServer::Impl::apply(const Reply& reply, Response& res) const {
 }
 
 HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
-  if (const std::string why = malformed_headers(req); !why.empty()) {
+  auto* conn = detail::ConnectionServer::current_connection();
+  const std::string_view head = conn != nullptr ? conn->stream.head() : std::string_view{};
+  if (const std::string why = malformed_headers(head, req); !why.empty()) {
     // The framing of what follows is in doubt too: answer and close.
-    if (auto* conn = detail::ConnectionServer::current_connection()) conn->close_after_reply = true;
+    if (conn != nullptr) conn->close_after_reply = true;
     res.set_header("Connection", "close");
     set_error(res, 400, "BAD_REQUEST", why);
     return HandlerResponse::Handled;
@@ -666,7 +697,6 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
 
   nlohmann::json body;  // null when empty
   if (body_check.length > 0) {
-    auto* conn = detail::ConnectionServer::current_connection();
     std::string text;
     if (conn == nullptr || !conn->stream.read_body(body_check.length, text)) {
       if (conn != nullptr) conn->close_after_reply = true;
@@ -914,6 +944,7 @@ std::string HttpServer::Impl::http_metrics() const {
   out.family("http_header_rejects_total", "counter", "Requests refused while reading headers.");
   out.sample("http_header_rejects_total", "reason=\"too_large\"", c.header_too_large.load());
   out.sample("http_header_rejects_total", "reason=\"timeout\"", c.header_timeout.load());
+  out.sample("http_header_rejects_total", "reason=\"bare_lf\"", c.header_bare_lf.load());
   out.metric("http_idle_closed_total", "counter", "Keep-alive connections closed when idle.",
              c.idle_closed.load());
   out.metric("http_event_streams", "gauge", "Open /events streams.", active_streams.load());
