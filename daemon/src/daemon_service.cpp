@@ -439,6 +439,9 @@ std::string DaemonService::metrics() {
   metric("torn_lines_dropped_total", "counter",
          "Unterminated last sample lines dropped at start-up.", figures.torn_lines_dropped);
   metric("files_set_aside_total", "counter", "Damaged state files renamed *.corrupt-*.",
+  metric("samples_files_rewritten_total", "counter",
+         "Samples files deleted under the daemon and rewritten from memory.",
+         figures.samples_files_rewritten);
          figures.files_set_aside);
   metric("acceptance_passed_total", "counter", "Fits and verifications that passed their limits.",
          acceptance_passed_.load());

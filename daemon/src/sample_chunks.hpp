@@ -25,6 +25,12 @@ class SampleChunks {
    public:
     std::size_t size() const { return to_ - from_; }
     std::vector<Sample> copy() const;
+    // Sample `index` of the whole (from <= index < to), as SampleChunks' operator[].
+    const Sample& operator[](std::size_t index) const {
+      return chunks_[index / kChunkSamples - first_chunk_][index % kChunkSamples];
+    }
+    std::size_t from() const { return from_; }
+    std::size_t to() const { return to_; }
 
    private:
     friend class SampleChunks;

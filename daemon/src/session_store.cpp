@@ -31,6 +31,7 @@ struct SessionStore::Stored : Session {
   bool files_ready = false;  // directory, session.json and samples.csv exist
   storage::SampleLog log;    // its fd only; the bytes are `pending`
   bool log_broken = false;   // gave up writing samples.csv (disk broken too long)
+  bool log_deleted = false;  // samples.csv was found deleted while open: rewrite it from memory
 };
 
 SessionStore::SessionStore(fs::path state_dir, std::uint64_t default_max_samples)
@@ -67,17 +68,23 @@ void SessionStore::changed_locked(Stored& s) {
 
 void SessionStore::sync() {
   std::lock_guard writer(write_mutex_);
+  // A samples file found deleted in a pass is rewritten by the next one, at once.
+  if (sync_pass()) sync_pass();
+}
+
+bool SessionStore::sync_pass() {
   // What one session needs written, taken under mutex_, written outside it.
   struct Job {
     Stored* session = nullptr;
-    std::optional<std::string> session_file;  // session.json content
-    std::uint64_t version = 0;                // ... of this version
-    bool open_files = false;                  // create the dir and open samples.csv first
-    std::string bytes;                        // sample lines to append
-    std::size_t written = 0;                  // ... of which reached the file
-    bool close = false;                       // close samples.csv once all is written
-    std::optional<json> result_file;          // result.json content
-    bool latest = false;                      // ... and it is latest_result.json too
+    std::optional<std::string> session_file;    // session.json content
+    std::uint64_t version = 0;                  // ... of this version
+    bool open_files = false;                    // create the dir and open samples.csv first
+    std::optional<SampleChunks::View> rewrite;  // samples.csv was deleted: write these anew
+    std::string bytes;                          // sample lines to append
+    std::size_t written = 0;                    // ... of which reached the file
+    bool close = false;                         // close samples.csv once all is written
+    std::optional<json> result_file;            // result.json content
+    bool latest = false;                        // ... and it is latest_result.json too
     bool result_saved = false;
     bool session_saved = false;
   };
@@ -90,8 +97,23 @@ void SessionStore::sync() {
       Stored& s = *owned;
       Job job;
       job.session = &s;
-      job.open_files = !s.files_ready && !s.log_broken && (s.collecting || !s.pending.empty());
-      if (s.version != s.saved_version || job.open_files) {
+      job.open_files =
+          !s.files_ready && !s.log_broken && !s.log_deleted && (s.collecting || !s.pending.empty());
+      if (s.log_deleted) {
+        // Every sample of the session is in memory: the new file gets them all, so what waited
+        // for the old one is not written twice.
+        if (s.samples.size() == s.sample_count) {
+          job.rewrite = s.samples.view(0, SIZE_MAX);
+          s.pending.clear();
+        } else if (!s.log_broken) {
+          s.log_broken = true;
+          s.pending.clear();
+          log::error("storage: the samples file of session " + s.id +
+                     " was deleted and its samples are no longer all in memory; it is not "
+                     "rewritten");
+        }
+      }
+      if (s.version != s.saved_version || job.open_files || job.rewrite) {
         json saved = s.to_json();
         saved["format_version"] = 1;
         job.session_file = saved.dump(2) + "\n";
@@ -111,13 +133,15 @@ void SessionStore::sync() {
         jobs.push_back(std::move(job));
     }
   }
-  if (jobs.empty()) return;
+  if (jobs.empty()) return false;
 
   std::vector<std::string> errors;
+  std::vector<std::string> rewritten;  // what the rewrites did, for /status and the log
+  bool deleted_found = false;
   for (Job& job : jobs) {
     Stored& s = *job.session;
     bool directory_ok = true;
-    if (job.session_file || job.result_file) {
+    if (job.session_file || job.result_file || job.rewrite) {
       if (auto error = storage::make_directory(state_dir_.session_directory(s.id))) {
         errors.push_back(*error);
         directory_ok = false;
@@ -136,8 +160,38 @@ void SessionStore::sync() {
       else
         s.files_ready = true;
     }
+    if (job.rewrite && job.session_saved) {
+      const SampleChunks::View& view = *job.rewrite;
+      std::size_t next = view.from();
+      const auto next_block = [&](std::string& block) {
+        for (const std::size_t end = std::min(next + 4096, view.to()); next < end; ++next)
+          storage::append_sample_line(block, view[next]);
+        return next < view.to();
+      };
+      const storage::StatePath file = state_dir_.session_file(s.id, StateDir::kSamplesFile);
+      if (auto error = s.log.replace(file, next_block)) {
+        errors.push_back(*error);
+      } else {
+        s.files_ready = true;
+        s.log_deleted = false;
+        rewritten.push_back(file.full().string() + " of session " + s.id +
+                            " was deleted under magcald; rewritten with its " +
+                            std::to_string(view.size()) + " samples from memory");
+      }
+    }
     if (s.files_ready && !job.bytes.empty()) {
       if (auto error = s.log.write_synced(job.bytes, job.written)) errors.push_back(*error);
+    }
+    // Checked after each write: a deleted file takes writes without an error, and loses them.
+    if (s.files_ready && s.log.is_open() && s.log.unlinked()) {
+      errors.push_back(state_dir_.session_file(s.id, StateDir::kSamplesFile).full().string() +
+                       " of session " + s.id +
+                       " was deleted while open; rewriting it from the samples in memory");
+      s.log.close();
+      s.files_ready = false;
+      s.log_deleted = true;
+      job.written = job.bytes.size();  // the rewrite writes every sample held
+      deleted_found = true;
     }
     if (job.close && job.written == job.bytes.size()) s.log.close();
     if (directory_ok && job.result_file) {
@@ -181,7 +235,12 @@ void SessionStore::sync() {
     }
   }
   for (const auto& error : errors) storage_failed_locked(error);
+  for (auto& message : rewritten) {
+    log::warning("storage: " + message);
+    rewritten_.push_back(std::move(message));
+  }
   if (errors.empty()) storage_succeeded_locked();
+  return deleted_found;
 }
 
 void SessionStore::stop_locked(Stored& s, const std::string& reason) {
@@ -506,6 +565,7 @@ json SessionStore::storage_json_locked() const {
           {"error", storage_error_ ? json(*storage_error_) : json(nullptr)},
           {"set_aside", set_aside_},
           {"unreadable", unreadable_},
+          {"rewritten", rewritten_},
           {"torn_lines_dropped", torn_lines_dropped_}};
 }
 
@@ -522,6 +582,7 @@ StoreFigures SessionStore::figures() {
   figures.storage_ok = storage_ok_;
   figures.torn_lines_dropped = torn_lines_dropped_;
   figures.files_set_aside = set_aside_.size();
+  figures.samples_files_rewritten = rewritten_.size();
   return figures;
 }
 

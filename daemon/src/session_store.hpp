@@ -59,6 +59,7 @@ struct StoreFigures {
   bool storage_ok = true;
   std::uint64_t torn_lines_dropped = 0;
   std::size_t files_set_aside = 0;
+  std::size_t samples_files_rewritten = 0;
 };
 
 class SessionStore {
@@ -155,6 +156,9 @@ class SessionStore {
 
  private:
   struct Stored;
+  // One write of what is pending (under write_mutex_); true when it found a samples file
+  // deleted, which the next pass rewrites.
+  bool sync_pass();
   Stored* current_locked();
   Stored* find_locked(const std::string& id);
   void stop_locked(Stored& session, const std::string& reason);
@@ -188,6 +192,7 @@ class SessionStore {
   std::optional<std::string> storage_error_;
   std::vector<std::string> set_aside_;   // files renamed *.corrupt-*
   std::vector<std::string> unreadable_;  // files left in place at load, unreadable (why)
+  std::vector<std::string> rewritten_;   // samples files deleted while open and rewritten
   std::uint64_t torn_lines_dropped_ = 0;
 };
 

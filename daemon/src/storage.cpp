@@ -242,6 +242,45 @@ std::optional<std::string> SampleLog::write_synced(const std::string& bytes, std
 }
 
 void SampleLog::close() {
+bool SampleLog::unlinked() const {
+  struct stat info {};
+  return fd_ >= 0 && ::fstat(fd_, &info) == 0 && info.st_nlink == 0;
+}
+
+std::optional<std::string> SampleLog::replace(const StatePath& path,
+                                              const std::function<bool(std::string&)>& next_block) {
+  close();
+  Fd dir;
+  std::string name;
+  if (auto error = open_parent(path, dir, name)) return error;
+  const std::string temp = name + ".tmp";
+  const fs::path shown = path.full().string() + ".tmp";
+  // O_APPEND: after the rename this fd is samples.csv's, and later samples go on the end.
+  Fd file(::openat(dir.get(), temp.c_str(),
+                   O_WRONLY | O_CREAT | O_TRUNC | O_APPEND | O_NOFOLLOW | O_CLOEXEC, 0644));
+  if (file.get() < 0) return open_error(dir.get(), temp, shown, errno);
+  const auto fail = [&](std::string message) {
+    ::unlinkat(dir.get(), temp.c_str(), 0);
+    return std::optional<std::string>(std::move(message));
+  };
+  std::string block = kSamplesHeader;
+  bool more = true;
+  while (more) {
+    more = next_block(block);
+    if (auto error = write_all(file.get(), block.data(), block.size()))
+      return fail("cannot write " + shown.string() + ": " + *error);
+    block.clear();
+  }
+  if (datasync_fd(file.get()) != 0)
+    return fail(errno_message("fdatasync " + shown.string(), errno));
+  if (::renameat(dir.get(), temp.c_str(), dir.get(), name.c_str()) != 0)
+    return fail(errno_message("cannot rename " + shown.string(), errno));
+  if (sync_fd(dir.get()) != 0)
+    return errno_message("fsync " + path.full().parent_path().string(), errno);
+  fd_ = file.release();
+  return std::nullopt;
+}
+
   if (fd_ >= 0) ::close(fd_);
   fd_ = -1;
 }

@@ -11,6 +11,7 @@
 
 #include <cstddef>
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -61,6 +62,13 @@ class SampleLog {
   bool is_open() const { return fd_ >= 0; }
   // write() `bytes` and fdatasync(); `written` says how many reached the file (a prefix).
   std::optional<std::string> write_synced(const std::string& bytes, std::size_t& written);
+  // True when the open file has no name left (its directory or the file was removed under the
+  // daemon): what is written to it is gone at the next restart.
+  bool unlinked() const;
+  // Replaces the file at `path` with the header and the blocks `next_block` appends until it
+  // returns false (temp file, fdatasync, rename, fsync of the directory), then appends to it.
+  std::optional<std::string> replace(const StatePath& path,
+                                     const std::function<bool(std::string&)>& next_block);
   void close();
 
  private:

@@ -230,6 +230,61 @@ TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable
   EXPECT_EQ(daemon->get("/result").json(), served);
 }
 
+// rm -rf of the collecting session's directory: the daemon's open samples.csv loses its name,
+// writes to it still succeed, and without a check everything in it would be gone at the next
+// restart. Expected: reported in /status storage.rewritten and the log, naming the session; the
+// directory, session.json and samples.csv written again from memory; every sample after a
+// restart.
+TEST(StorageFaults, SessionDirDeletedMidCollectionIsRewrittenAndSurvivesARestart) {
+  TempDir dir("magcal-rmrf");
+  const fs::path state = dir.path() / "state";
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state);
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201);
+  const std::string id = started.json()["id"];
+  const fs::path session_dir = state / "sessions" / id;
+  Bridge bridge(83);
+  bridge.send(pty, 300);
+  // On disk (not only in memory) before the directory goes.
+  ASSERT_TRUE(wait_until(
+      [&] { return parse_samples_csv(read_text(session_dir / "samples.csv")).size() == 300; }, 5s));
+  fs::remove_all(session_dir);
+  bridge.send(pty, 200);
+  json storage;
+  ASSERT_TRUE(wait_until(
+      [&] {
+        storage = daemon->status()["storage"];
+        return !storage["rewritten"].empty();
+      },
+      10s))
+      << "the deleted session dir was not noticed: " << storage.dump() << "\n"
+      << daemon->log_text();
+  const std::string report = storage["rewritten"][0];
+  EXPECT_NE(report.find(id), std::string::npos) << report;
+  EXPECT_NE(report.find("deleted"), std::string::npos) << report;
+  EXPECT_NE(daemon->log_text().find("of session " + id + " was deleted"), std::string::npos)
+      << daemon->log_text();
+  EXPECT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 5s));
+  EXPECT_NE(daemon->get("/metrics").body.find("magcal_samples_files_rewritten_total 1"),
+            std::string::npos);
+  bridge.send(pty, 100);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 5s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const auto on_disk = parse_samples_csv(read_text(session_dir / "samples.csv"));
+  std::cout << "[ figures  ] rm -rf of the session dir after 300 samples: " << on_disk.size()
+            << " of 600 samples in samples.csv after stop; " << report << "\n";
+  EXPECT_EQ(on_disk, bridge.sent()) << "samples.csv has a hole or extra lines";
+
+  daemon->send_signal(SIGTERM);
+  ASSERT_TRUE(daemon->wait_exit(5s).has_value());
+  daemon->start();
+  ASSERT_TRUE(daemon->wait_healthy());
+  const json session = daemon->get("/sessions/" + id).json();
+  EXPECT_EQ(session["samples"], 600) << session.dump();
+  EXPECT_EQ(parse_samples_csv(daemon->get("/samples").body), bridge.sent());
+}
+
 // Not a mount: the state dir's path is a regular file, so nothing under it can be made
 // (ENOTDIR) from the start, even for root. Collection and fits go on in memory and both /status
 // and /metrics say the storage is not ok.
