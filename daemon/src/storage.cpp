@@ -16,6 +16,7 @@
 #include <system_error>
 #include <utility>
 
+#include "magcal/input/small_file.hpp"
 #include "utc_time.hpp"
 
 namespace magcal::daemon::storage {
@@ -241,7 +242,6 @@ std::optional<std::string> SampleLog::write_synced(const std::string& bytes, std
   return std::nullopt;
 }
 
-void SampleLog::close() {
 bool SampleLog::unlinked() const {
   struct stat info {};
   return fd_ >= 0 && ::fstat(fd_, &info) == 0 && info.st_nlink == 0;
@@ -281,6 +281,7 @@ std::optional<std::string> SampleLog::replace(const StatePath& path,
   return std::nullopt;
 }
 
+void SampleLog::close() {
   if (fd_ >= 0) ::close(fd_);
   fd_ = -1;
 }
@@ -353,41 +354,29 @@ std::optional<std::string> truncate_file(const StatePath& path, std::size_t size
 }
 
 StateFileText read_state_file(const fs::path& path) {
+  // input::read_file opens with O_NONBLOCK: a FIFO planted in the state dir must not block
+  // start-up in open(). No bound: samples.csv holds up to max_samples lines.
+  input::SmallFileRead read = input::read_file(path.string(), std::nullopt);
   StateFileText file;
-  // O_NONBLOCK: a FIFO planted in the state dir must not block start-up in open().
-  const Fd fd(::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_NOCTTY | O_CLOEXEC));
-  if (fd.get() < 0) {
-    const int open_error = errno;
-    if (open_error == ENOENT || open_error == ENOTDIR) return file;
-    file.not_a_file = open_error == ELOOP;  // a symlink loop
-    file.error = errno_message("cannot read " + path.string(), open_error);
-    return file;
+  switch (read.status) {
+    case input::SmallFileStatus::read:
+      file.text = std::move(read.text);
+      break;
+    case input::SmallFileStatus::missing:
+      break;
+    case input::SmallFileStatus::not_regular:
+      file.not_a_file = true;
+      file.error =
+          "cannot read " + path.string() + ": " +
+          (read.error_number != 0 ? std::strerror(read.error_number) : "not a regular file");
+      break;
+    case input::SmallFileStatus::too_large:  // no bound was set; kept apart all the same
+    case input::SmallFileStatus::error:
+      file.error = read.error_number != 0
+                       ? errno_message("cannot read " + path.string(), read.error_number)
+                       : read.message;
+      break;
   }
-  struct stat info {};
-  if (::fstat(fd.get(), &info) != 0) {
-    file.error = errno_message("cannot read " + path.string(), errno);
-    return file;
-  }
-  if (!S_ISREG(info.st_mode)) {
-    file.not_a_file = true;
-    file.error = "cannot read " + path.string() + ": not a regular file";
-    return file;
-  }
-  std::string text(static_cast<std::size_t>(info.st_size), '\0');
-  std::size_t used = 0;
-  while (true) {
-    if (used == text.size()) text.resize(used + 65536);
-    const ssize_t got = ::read(fd.get(), text.data() + used, text.size() - used);
-    if (got < 0 && errno == EINTR) continue;
-    if (got < 0) {
-      file.error = errno_message("cannot read " + path.string(), errno);
-      return file;
-    }
-    if (got == 0) break;
-    used += static_cast<std::size_t>(got);
-  }
-  text.resize(used);
-  file.text = std::move(text);
   return file;
 }
 

@@ -26,42 +26,83 @@ std::string size_text(std::size_t bytes) {
   return std::to_string(bytes) + " bytes";
 }
 
+SmallFileRead failed(SmallFileStatus status, int error_number, std::string message) {
+  SmallFileRead result;
+  result.status = status;
+  result.error_number = error_number;
+  result.message = std::move(message);
+  return result;
+}
+
 }  // namespace
 
-SmallFile read_small_file(const std::string& path, std::size_t max_bytes) {
+SmallFileRead read_file(const std::string& path, std::optional<std::size_t> max_bytes) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_NOCTTY | O_CLOEXEC);
-  if (fd < 0) throw SmallFileError("cannot open '" + path + "': " + std::strerror(errno));
+  if (fd < 0) {
+    const int error = errno;
+    const SmallFileStatus status = error == ENOENT || error == ENOTDIR ? SmallFileStatus::missing
+                                   : error == ELOOP ? SmallFileStatus::not_regular
+                                                    : SmallFileStatus::error;
+    return failed(status, error, "cannot open '" + path + "': " + std::strerror(error));
+  }
   struct Closer {
     int fd;
     ~Closer() { ::close(fd); }
   } closer{fd};
   struct stat info {};
-  if (::fstat(fd, &info) != 0)
-    throw SmallFileError("cannot read '" + path + "': " + std::strerror(errno));
+  if (::fstat(fd, &info) != 0) {
+    const int error = errno;
+    return failed(SmallFileStatus::error, error,
+                  "cannot read '" + path + "': " + std::strerror(error));
+  }
+  const auto refused = [&](SmallFileStatus status, std::string message) {
+    SmallFileRead result = failed(status, 0, std::move(message));
+    result.mode = info.st_mode;
+    return result;
+  };
   if (!S_ISREG(info.st_mode))
-    throw SmallFileError(path + ": not a regular file (" + kind_of(info.st_mode) + ")");
-  const std::string too_large =
-      path + ": larger than " + size_text(max_bytes) + "; is it the right file?";
-  if (static_cast<std::size_t>(info.st_size) > max_bytes) throw SmallFileError(too_large);
-  SmallFile file;
+    return refused(SmallFileStatus::not_regular,
+                   path + ": not a regular file (" + kind_of(info.st_mode) + ")");
+  const auto too_large = [&] {
+    return refused(SmallFileStatus::too_large,
+                   path + ": larger than " + size_text(*max_bytes) + "; is it the right file?");
+  };
+  const std::size_t size = static_cast<std::size_t>(info.st_size);
+  if (max_bytes && size > *max_bytes) return too_large();
+  // Reads are capped one byte beyond the bound, which tells a file that grew past it since the
+  // fstat; unbounded, the buffer grows as far as the file does.
+  const std::size_t cap = max_bytes ? *max_bytes + 1 : SIZE_MAX;
+  SmallFileRead file;
   file.mode = info.st_mode;
-  // One byte beyond the bound tells a file that grew past it since the fstat.
-  file.text.resize(static_cast<std::size_t>(info.st_size) + 1);
+  file.text.resize(size + 1);
   std::size_t used = 0;
   while (true) {
     if (used == file.text.size()) {
-      if (used > max_bytes) throw SmallFileError(too_large);
-      file.text.resize(std::min(max_bytes + 1, used * 2 + 4096));
+      if (used >= cap) return too_large();
+      file.text.resize(std::min(cap, used * 2 + 4096));
     }
     const ssize_t got = ::read(fd, file.text.data() + used, file.text.size() - used);
     if (got < 0 && errno == EINTR) continue;
-    if (got < 0) throw SmallFileError("cannot read '" + path + "': " + std::strerror(errno));
+    if (got < 0) {
+      const int error = errno;
+      SmallFileRead result =
+          refused(SmallFileStatus::error, "cannot read '" + path + "': " + std::strerror(error));
+      result.error_number = error;
+      return result;
+    }
     if (got == 0) break;
     used += static_cast<std::size_t>(got);
   }
-  if (used > max_bytes) throw SmallFileError(too_large);
+  if (used >= cap) return too_large();
   file.text.resize(used);
+  file.status = SmallFileStatus::read;
   return file;
+}
+
+SmallFile read_small_file(const std::string& path, std::size_t max_bytes) {
+  SmallFileRead read = read_file(path, max_bytes);
+  if (!read.ok()) throw SmallFileError(read.message);
+  return SmallFile{std::move(read.text), read.mode};
 }
 
 }  // namespace magcal::input
