@@ -165,10 +165,9 @@ Reply DaemonService::fit(const json& body) {
   auto snapshot = store_.snapshot();
   if (!snapshot)
     return error_reply(409, "NO_SESSION", "there is no session to fit; POST /start first");
-  if (options.units != stored_units) {
-    const double factor = *conversion_factor(stored_units, options.units);
-    for (auto& sample : snapshot->samples) sample *= factor;
-  }
+  if (auto refused =
+          convert_samples(snapshot->samples, stored_units, options.units, snapshot->session_id))
+    return *refused;
   const fit::FitOutcome outcome =
       prior ? fit::fit_with_prior(snapshot->samples, prior->prior, options)
             : fit::fit_calibration(snapshot->samples, options);
@@ -439,10 +438,10 @@ std::string DaemonService::metrics() {
   metric("torn_lines_dropped_total", "counter",
          "Unterminated last sample lines dropped at start-up.", figures.torn_lines_dropped);
   metric("files_set_aside_total", "counter", "Damaged state files renamed *.corrupt-*.",
+         figures.files_set_aside);
   metric("samples_files_rewritten_total", "counter",
          "Samples files deleted under the daemon and rewritten from memory.",
          figures.samples_files_rewritten);
-         figures.files_set_aside);
   metric("acceptance_passed_total", "counter", "Fits and verifications that passed their limits.",
          acceptance_passed_.load());
   metric("acceptance_failed_total", "counter", "Fits and verifications that failed their limits.",

@@ -110,4 +110,11 @@ class DaemonService final : public web::Service {
 web::Reply export_reply(const nlohmann::json& result, const std::optional<std::string>& format,
                         const web::Service::ExportParams& params = {});
 
+// Takes session `session_id`'s samples from unit `from` to `to` (fit_inputs.cpp). 422
+// UNITS_MISMATCH when no factor relates the two (counts and a physical unit), 422
+// SAMPLES_OUT_OF_RANGE, the samples unchanged, when a finite sample would leave the doubles
+// (inf) in `to`: a fit must never be handed an infinity.
+std::optional<web::Reply> convert_samples(std::vector<Eigen::Vector3d>& samples, Unit from, Unit to,
+                                          const std::string& session_id);
+
 }  // namespace magcal::daemon

@@ -63,12 +63,26 @@ std::optional<Reply> DaemonService::match_units(const json& result, const std::s
   if (result.contains("units") && result["units"].is_string())
     to = parse_unit(result["units"].get<std::string>());
   if (!to || *to == Unit::unknown || *to == *from) return std::nullopt;
-  const auto factor = conversion_factor(*from, *to);
+  return convert_samples(samples, *from, *to, session_id);
+}
+
+std::optional<Reply> convert_samples(std::vector<Eigen::Vector3d>& samples, Unit from, Unit to,
+                                     const std::string& session_id) {
+  if (from == to) return std::nullopt;
+  const auto factor = conversion_factor(from, to);
   if (!factor)
     return error_reply(422, "UNITS_MISMATCH",
-                       std::string("the calibration is in ") + to_string(*to) +
+                       std::string("the calibration is in ") + to_string(to) +
                            " and the samples of session '" + session_id + "' in " +
-                           to_string(*from) + ", which cannot be converted");
+                           to_string(from) + ", which cannot be converted");
+  // Checked before any sample changes, so a refusal leaves them as stored.
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    if (!(samples[i] * *factor).allFinite())
+      return error_reply(422, "SAMPLES_OUT_OF_RANGE",
+                         "sample " + std::to_string(i) + " of session '" + session_id +
+                             "' is too large to convert from " + to_string(from) + " to " +
+                             to_string(to) + " (it would be infinite)");
+  }
   for (auto& sample : samples) sample *= *factor;
   return std::nullopt;
 }

@@ -11,6 +11,7 @@
 #include <fstream>
 #include <thread>
 
+#include "daemon_service.hpp"
 #include "log.hpp"
 #include "magcal/fit/fit.hpp"
 #include "options.hpp"
@@ -165,6 +166,29 @@ TEST(Storage, AtomicWriteReplacesAndLeavesNoTemp) {
   EXPECT_EQ(read_text(file), "two");
   EXPECT_FALSE(fs::exists(file.string() + ".tmp"));
   EXPECT_TRUE(storage::write_file_atomic(dir.path / "no" / "such" / "dir", "x").has_value());
+}
+
+TEST(ConvertSamples, AFiniteSampleThatWouldBeInfiniteIsRefusedAndNothingChanges) {
+  // 1e308 uT is finite; in mG (x10) it is beyond the largest double.
+  const std::vector<Eigen::Vector3d> stored = {{1, 2, 3}, {0, 1e308, 0}, {4, 5, 6}};
+  std::vector<Eigen::Vector3d> samples = stored;
+  const auto refused = convert_samples(samples, Unit::microtesla, Unit::milligauss, "s-1");
+  ASSERT_TRUE(refused.has_value());
+  EXPECT_EQ(refused->status, 422);
+  EXPECT_EQ(refused->body["error"]["code"], "SAMPLES_OUT_OF_RANGE");
+  const std::string message = refused->body["error"]["message"];
+  EXPECT_NE(message.find("sample 1 of session 's-1'"), std::string::npos) << message;
+  EXPECT_EQ(samples, stored);  // a refusal leaves them as stored
+
+  // The same values the other way fit in a double, and are converted.
+  EXPECT_FALSE(convert_samples(samples, Unit::microtesla, Unit::gauss, "s-1").has_value());
+  EXPECT_EQ(samples[1], Eigen::Vector3d(0, 1e306, 0));
+  EXPECT_EQ(samples[0], Eigen::Vector3d(0.01, 0.02, 0.03));
+
+  // No factor at all: counts.
+  const auto mismatch = convert_samples(samples, Unit::counts, Unit::microtesla, "s-1");
+  ASSERT_TRUE(mismatch.has_value());
+  EXPECT_EQ(mismatch->body["error"]["code"], "UNITS_MISMATCH");
 }
 
 TEST(UtcTime, FormatsInUtcWhateverTheLocalZone) {

@@ -3,6 +3,8 @@
 // exports' query parameters, over real HTTP with the real binary reading a real pty.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <filesystem>
 #include <string>
 #include <vector>
 
@@ -10,6 +12,7 @@
 #include "daemon_on.hpp"
 #include "magcal/sim/simulator.hpp"
 #include "sim_bridge.hpp"
+#include "text_files.hpp"
 
 using namespace std::chrono_literals;
 using namespace magcal::testing;  // the harness of tests/support
@@ -122,6 +125,30 @@ TEST(DaemonUnits, CountsOnRequestAndThenNoAutopilotExport) {
   EXPECT_EQ(refused.status, 422) << refused.body;
   EXPECT_EQ(refused.json()["error"]["code"], "UNITS_NOT_PHYSICAL");
   EXPECT_EQ(daemon->get("/samples").body.rfind("x_counts,y_counts,z_counts\n", 0), 0u);
+}
+
+// A session whose stored samples are finite but huge (a damaged or hand-made samples.csv): a fit
+// in a unit where they would be infinite is refused with the reason, never fitted with inf.
+TEST(DaemonUnits, AFitInAUnitWhereTheSamplesWouldBeInfiniteIsRefused) {
+  TempDir state("magcald-huge");
+  const std::string id = "20261223-120000-1";
+  std::string csv = "x,y,z\n";
+  for (int i = 0; i < 200; ++i) {
+    const double a = 0.1 * i;
+    const double e = 0.05 * i - 5;
+    csv += std::to_string(1e308 * std::cos(a) * std::cos(e)) + "," +
+           std::to_string(1e308 * std::sin(a) * std::cos(e)) + "," +
+           std::to_string(1e308 * std::sin(e)) + "\n";
+  }
+  std::filesystem::create_directories(state.path() / "sessions" / id);
+  write_text(state.path() / "sessions" / id / "samples.csv", csv);
+  auto daemon = daemon_on("sim", {"--units", "ut"}, state.path());
+  ASSERT_EQ(daemon->status()["session"]["samples"], 200) << daemon->status().dump();
+  const auto refused = daemon->post("/fit", R"({"units": "mg"})");
+  EXPECT_EQ(refused.status, 422) << refused.body;
+  EXPECT_EQ(refused.json()["error"]["code"], "SAMPLES_OUT_OF_RANGE") << refused.body;
+  EXPECT_NE(refused.body.find(id), std::string::npos) << refused.body;
+  EXPECT_EQ(daemon->get("/result").status, 404);  // nothing was stored
 }
 
 // The simulator inside the daemon at its default options (75 Hz, the chip's default gain code),
