@@ -12,6 +12,7 @@ if(NOT CMAKE_CROSSCOMPILING)
   find_program(SETPRIV setpriv REQUIRED)
   add_test(NAME input_small_file_unprivileged
     COMMAND ${SETPRIV} --reuid=65534 --regid=65534 --clear-groups
-            $<TARGET_FILE:input_test> --gtest_filter=SmallFile.AnUnreadableFileIsAnErrorWithItsErrno)
+            $<TARGET_FILE:input_test>
+            --gtest_filter=SmallFile.AnUnreadableFileIsAnErrorWithItsErrno)
   set_tests_properties(input_small_file_unprivileged PROPERTIES ENVIRONMENT "TMPDIR=/tmp")
 endif()
