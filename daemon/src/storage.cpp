@@ -16,6 +16,7 @@
 #include <system_error>
 #include <utility>
 
+#include "magcal/input/small_file.hpp"
 #include "utc_time.hpp"
 
 namespace magcal::daemon::storage {
@@ -241,6 +242,45 @@ std::optional<std::string> SampleLog::write_synced(const std::string& bytes, std
   return std::nullopt;
 }
 
+bool SampleLog::unlinked() const {
+  struct stat info {};
+  return fd_ >= 0 && ::fstat(fd_, &info) == 0 && info.st_nlink == 0;
+}
+
+std::optional<std::string> SampleLog::replace(const StatePath& path,
+                                              const std::function<bool(std::string&)>& next_block) {
+  close();
+  Fd dir;
+  std::string name;
+  if (auto error = open_parent(path, dir, name)) return error;
+  const std::string temp = name + ".tmp";
+  const fs::path shown = path.full().string() + ".tmp";
+  // O_APPEND: after the rename this fd is samples.csv's, and later samples go on the end.
+  Fd file(::openat(dir.get(), temp.c_str(),
+                   O_WRONLY | O_CREAT | O_TRUNC | O_APPEND | O_NOFOLLOW | O_CLOEXEC, 0644));
+  if (file.get() < 0) return open_error(dir.get(), temp, shown, errno);
+  const auto fail = [&](std::string message) {
+    ::unlinkat(dir.get(), temp.c_str(), 0);
+    return std::optional<std::string>(std::move(message));
+  };
+  std::string block = kSamplesHeader;
+  bool more = true;
+  while (more) {
+    more = next_block(block);
+    if (auto error = write_all(file.get(), block.data(), block.size()))
+      return fail("cannot write " + shown.string() + ": " + *error);
+    block.clear();
+  }
+  if (datasync_fd(file.get()) != 0)
+    return fail(errno_message("fdatasync " + shown.string(), errno));
+  if (::renameat(dir.get(), temp.c_str(), dir.get(), name.c_str()) != 0)
+    return fail(errno_message("cannot rename " + shown.string(), errno));
+  if (sync_fd(dir.get()) != 0)
+    return errno_message("fsync " + path.full().parent_path().string(), errno);
+  fd_ = file.release();
+  return std::nullopt;
+}
+
 void SampleLog::close() {
   if (fd_ >= 0) ::close(fd_);
   fd_ = -1;
@@ -314,41 +354,29 @@ std::optional<std::string> truncate_file(const StatePath& path, std::size_t size
 }
 
 StateFileText read_state_file(const fs::path& path) {
+  // input::read_file opens with O_NONBLOCK: a FIFO planted in the state dir must not block
+  // start-up in open(). No bound: samples.csv holds up to max_samples lines.
+  input::SmallFileRead read = input::read_file(path.string(), std::nullopt);
   StateFileText file;
-  // O_NONBLOCK: a FIFO planted in the state dir must not block start-up in open().
-  const Fd fd(::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_NOCTTY | O_CLOEXEC));
-  if (fd.get() < 0) {
-    const int open_error = errno;
-    if (open_error == ENOENT || open_error == ENOTDIR) return file;
-    file.not_a_file = open_error == ELOOP;  // a symlink loop
-    file.error = errno_message("cannot read " + path.string(), open_error);
-    return file;
+  switch (read.status) {
+    case input::SmallFileStatus::read:
+      file.text = std::move(read.text);
+      break;
+    case input::SmallFileStatus::missing:
+      break;
+    case input::SmallFileStatus::not_regular:
+      file.not_a_file = true;
+      file.error =
+          "cannot read " + path.string() + ": " +
+          (read.error_number != 0 ? std::strerror(read.error_number) : "not a regular file");
+      break;
+    case input::SmallFileStatus::too_large:  // no bound was set; kept apart all the same
+    case input::SmallFileStatus::error:
+      file.error = read.error_number != 0
+                       ? errno_message("cannot read " + path.string(), read.error_number)
+                       : read.message;
+      break;
   }
-  struct stat info {};
-  if (::fstat(fd.get(), &info) != 0) {
-    file.error = errno_message("cannot read " + path.string(), errno);
-    return file;
-  }
-  if (!S_ISREG(info.st_mode)) {
-    file.not_a_file = true;
-    file.error = "cannot read " + path.string() + ": not a regular file";
-    return file;
-  }
-  std::string text(static_cast<std::size_t>(info.st_size), '\0');
-  std::size_t used = 0;
-  while (true) {
-    if (used == text.size()) text.resize(used + 65536);
-    const ssize_t got = ::read(fd.get(), text.data() + used, text.size() - used);
-    if (got < 0 && errno == EINTR) continue;
-    if (got < 0) {
-      file.error = errno_message("cannot read " + path.string(), errno);
-      return file;
-    }
-    if (got == 0) break;
-    used += static_cast<std::size_t>(got);
-  }
-  text.resize(used);
-  file.text = std::move(text);
   return file;
 }
 
