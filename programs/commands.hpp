@@ -7,7 +7,7 @@ namespace magcal::programs {
 int run_fit_command(int argc, char** argv);     // argv[0] == "fit"
 int run_decode_command(int argc, char** argv);  // argv[0] == "decode"
 int run_run_command(int argc, char** argv);     // argv[0] == "run"; the rig client
-int run_verify_command(int argc, char** argv);  // argv[0] == "verify"; 3: fails --accept
+int run_verify_command(int argc, char** argv);  // "verify"; 3 fails --accept, 4 field mismatch
 // magcal-client (the commands that talk HTTP, client_main.cpp):
 int run_verify_daemon_command(int argc, char** argv);  // argv[0] == "verify", with --daemon
 // In magcal: runs magcal-client with these arguments (argv[0] the command); 2 if it cannot.

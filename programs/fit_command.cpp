@@ -2,6 +2,7 @@
 // (the same JSON as the daemon's /result) or an export of it on stdout.
 // Exit status: 0 a result (any verdict; with --accept: passed), 1 a refusal, 2 a usage or input
 // error, 3 a result that fails --accept.
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
@@ -24,6 +25,7 @@
 #include "magcal/input/sample_file.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
+#include "units_option.hpp"
 
 namespace magcal::programs {
 namespace {
@@ -65,15 +67,8 @@ double parse_positive_number(const std::string& text) {
   return value;
 }
 
-// --units and --input-units name one fact: a second that disagrees is an error, not a silent
-// override by whichever came last.
-void set_units(FitCommandOptions& options, const std::string& text) {
-  const auto units = report::parse_units(text);
-  if (!units) throw std::invalid_argument("is not one of " + unit_names());
-  if (options.fit.units != report::Units::unknown && options.fit.units != *units)
-    throw std::invalid_argument(std::string("contradicts the unit given before (") +
-                                report::to_string(options.fit.units) + ")");
-  options.fit.units = *units;
+report::Units& units_of(FitCommandOptions& options) {
+  return options.fit.units;
 }
 
 // --driver, --external and --orient: the daemon's query parameters of the same names, parsed by
@@ -90,87 +85,93 @@ void set_export(FitCommandOptions& options, const std::string& name, const std::
 const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
   using O = FitCommandOptions;
   using V = const std::string&;
-  static const std::vector<cli::Option<O>> table = {
-      {{"model", "M", "auto: the richest model the data supports",
-        "auto, offset (hard iron only), diagonal (axis-aligned ellipsoid) or full (general "
-        "ellipsoid)"},
-       [](O& o, V v) {
-         const auto model = fit::parse_model(v);
-         if (!model) throw std::invalid_argument("is not one of " + fit::model_names());
-         o.fit.model = *model;
-       }},
-      {{"form", "F", "symmetric: K adds no rotation", "symmetric or upper (upper-triangular K)"},
-       [](O& o, V v) {
-         const auto form = fit::parse_form(v);
-         if (!form) throw std::invalid_argument("is not one of " + fit::form_names());
-         o.fit.form = *form;
-       }},
-      {{"field", "F", "1", "scale K so the calibrated field has magnitude F (0.001 to 1000000)"},
-       [](O& o, V v) {
-         o.fit.field = parse_positive_number(v);
-         // As magcald's /fit: K scales with 1/field, and outside this a C float cannot hold it.
-         if (*o.fit.field < 1e-3 || *o.fit.field > 1e6)
-           throw std::invalid_argument("is not from 0.001 to 1000000");
-       }},
-      {{"columns", "a,b,c", "the first three numeric columns",
-        "the three columns holding x,y,z: 1-based indices or header names, e.g. 4,5,6 or "
-        "mx,my,mz"},
-       [](O& o, V v) {
-         try {
-           o.file.columns = input::parse_column_list(v);
-         } catch (const std::invalid_argument& error) {
-           throw cli::UsageError(error.what());
-         }
-       }},
-      {{"skip-bad", "", "",
-        "skip malformed lines (counted in samples.skipped_lines) instead of failing"},
-       [](O& o, V) { o.file.skip_bad = true; }},
-      {{"format", "X", "json",
-        "json, c (C initialisers), ardupilot (COMPASS_* .param file) or px4 (param set "
-        "CAL_MAG0_* lines)"},
-       [](O& o, V v) {
-         const auto format = report::parse_export_format(v);
-         if (!format) throw std::invalid_argument("is not one of " + report::export_format_names());
-         o.format = *format;
-       }},
-      {{"units", "U", "",
+  // The rows up to --format, the shared --units pair, then the rest.
+  static const std::vector<cli::Option<O>> table = [] {
+    std::vector<cli::Option<O>> rows = {
+        {{"model", "M", "auto: the richest model the data supports",
+          "auto, offset (hard iron only), diagonal (axis-aligned ellipsoid) or full (general "
+          "ellipsoid)"},
+         [](O& o, V v) {
+           const auto model = fit::parse_model(v);
+           if (!model) throw std::invalid_argument("is not one of " + fit::model_names());
+           o.fit.model = *model;
+         }},
+        {{"form", "F", "symmetric: K adds no rotation", "symmetric or upper (upper-triangular K)"},
+         [](O& o, V v) {
+           const auto form = fit::parse_form(v);
+           if (!form) throw std::invalid_argument("is not one of " + fit::form_names());
+           o.fit.form = *form;
+         }},
+        {{"field", "F", "1", "scale K so the calibrated field has magnitude F (0.001 to 1000000)"},
+         [](O& o, V v) {
+           o.fit.field = parse_positive_number(v);
+           // As magcald's /fit: K scales with 1/field, and outside this a C float cannot hold it.
+           if (*o.fit.field < 1e-3 || *o.fit.field > 1e6)
+             throw std::invalid_argument("is not from 0.001 to 1000000");
+         }},
+        {{"columns", "a,b,c", "the first three numeric columns",
+          "the three columns holding x,y,z: 1-based indices or header names, e.g. 4,5,6 or "
+          "mx,my,mz"},
+         [](O& o, V v) {
+           try {
+             o.file.columns = input::parse_column_list(v);
+           } catch (const std::invalid_argument& error) {
+             throw cli::UsageError(error.what());
+           }
+         }},
+        {{"skip-bad", "", "",
+          "skip malformed lines (counted in samples.skipped_lines) instead of failing"},
+         [](O& o, V) { o.file.skip_bad = true; }},
+        {{"format", "X", "json",
+          "json, c (C initialisers), ardupilot (COMPASS_* .param file) or px4 (param set "
+          "CAL_MAG0_* lines)"},
+         [](O& o, V v) {
+           const auto format = report::parse_export_format(v);
+           if (!format)
+             throw std::invalid_argument("is not one of " + report::export_format_names());
+           o.format = *format;
+         }},
+        {{"driver", "D", "hmc5883l",
+          "ardupilot/px4: the autopilot driver whose frame to write for, hmc5883l or qmc5883l"},
+         [](O& o, V v) { set_export(o, "driver", v); }},
+        {{"external", "", "internal", "ardupilot/px4: the compass is external"},
+         [](O& o, V) { set_export(o, "external", "true"); }},
+        {{"orient", "N", "0",
+          "ardupilot/px4: ArduPilot Rotation value 0..37 (COMPASS_ORIENT / CAL_MAG0_ROT; "
+          "internal: the board's orientation)"},
+         [](O& o, V v) { set_export(o, "orient", v); }},
+        {{"prior", "R.json", "",
+          "keep K from an earlier full calibration (its result JSON) and fit only b and the field "
+          "scale: a quick re-check from a small rotation; a prior the samples no longer fit is "
+          "reported (PRIOR_MISMATCH, poor)"},
+         [](O& o, V v) {
+           if (v.empty()) throw std::invalid_argument("is not a file name");
+           o.prior = v;
+         }},
+        {{"no-outlier-rejection", "", "",
+          "use every sample (default: samples far off the ellipsoid are excluded and counted in "
+          "samples.outliers)"},
+         [](O& o, V) { o.fit.reject_outliers = false; }},
+        {{"low-memory", "", "",
+          "memory stays flat however long FILE is: the file is read again for each of the fit's "
+          "passes instead of held (15 to 30 passes: 1e6 lines take ~1 s, not 0.2 s); the result "
+          "is the same. Not with - or --prior"},
+         [](O& o, V) { o.low_memory = true; }},
+        {{"accept", "FILE|k=v,...", "",
+          "acceptance limits (a file of key = value lines, or e.g. "
+          "coverage_min=0.9,radius_std_max=0.02,verdicts=good|marginal); the result gains "
+          "\"acceptance\" and the exit status says pass (0) or fail (3)"},
+         [](O& o, V v) { o.accept = accept_argument(v); }},
+        {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
+    };
+    const std::vector<cli::Option<O>> units = units_option_rows<O, units_of>(
         "unit of the input: counts, uT, gauss or mG. Checks the fitted field against Earth's; "
-        "the autopilot exports need uT, gauss or mG"},
-       set_units},
-      {{"input-units", "U", "", "the same as --units"}, set_units},
-      {{"driver", "D", "hmc5883l",
-        "ardupilot/px4: the autopilot driver whose frame to write for, hmc5883l or qmc5883l"},
-       [](O& o, V v) { set_export(o, "driver", v); }},
-      {{"external", "", "internal", "ardupilot/px4: the compass is external"},
-       [](O& o, V) { set_export(o, "external", "true"); }},
-      {{"orient", "N", "0",
-        "ardupilot/px4: ArduPilot Rotation value 0..37 (COMPASS_ORIENT / CAL_MAG0_ROT; "
-        "internal: the board's orientation)"},
-       [](O& o, V v) { set_export(o, "orient", v); }},
-      {{"prior", "R.json", "",
-        "keep K from an earlier full calibration (its result JSON) and fit only b and the field "
-        "scale: a quick re-check from a small rotation; a prior the samples no longer fit is "
-        "reported (PRIOR_MISMATCH, poor)"},
-       [](O& o, V v) {
-         if (v.empty()) throw std::invalid_argument("is not a file name");
-         o.prior = v;
-       }},
-      {{"no-outlier-rejection", "", "",
-        "use every sample (default: samples far off the ellipsoid are excluded and counted in "
-        "samples.outliers)"},
-       [](O& o, V) { o.fit.reject_outliers = false; }},
-      {{"low-memory", "", "",
-        "memory stays flat however long FILE is: the file is read again for each of the fit's "
-        "passes instead of held (15 to 30 passes: 1e6 lines take ~1 s, not 0.2 s); the result "
-        "is the same. Not with - or --prior"},
-       [](O& o, V) { o.low_memory = true; }},
-      {{"accept", "FILE|k=v,...", "",
-        "acceptance limits (a file of key = value lines, or e.g. "
-        "coverage_min=0.9,radius_std_max=0.02,verdicts=good|marginal); the result gains "
-        "\"acceptance\" and the exit status says pass (0) or fail (3)"},
-       [](O& o, V v) { o.accept = accept_argument(v); }},
-      {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
-  };
+        "the autopilot exports need uT, gauss or mG");
+    const auto at = std::find_if(rows.begin(), rows.end(),
+                                 [](const cli::Option<O>& row) { return row.name == "driver"; });
+    rows.insert(at, units.begin(), units.end());
+    return rows;
+  }();
   return table;
 }
 

@@ -3,7 +3,8 @@
 // --daemon, magcald does it (POST /verify) on a session it holds: magcal runs magcal-client for
 // that (verify_daemon_command.cpp).
 // Exit status: 0 verified (with --accept: passed), 1 the samples cannot verify anything,
-// 2 a usage or input error, 3 fails --accept.
+// 2 a usage or input error, 3 fails --accept, 4 the calibrated field is not the calibration's.
+#include <algorithm>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -23,6 +24,7 @@
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
+#include "units_option.hpp"
 
 namespace magcal::programs {
 namespace {
@@ -36,15 +38,20 @@ constexpr const char* kVerifyAbout =
     "samples in FILE (a second rotation of the same unit) and prints the verification JSON:\n"
     "the sphere of the calibrated samples, their residuals against the target field and their\n"
     "coverage. Exit status: 0 verified (with --accept: passed), 1 the samples cannot verify\n"
-    "anything (the refusal JSON is printed), 2 a usage or input error, 3 fails --accept.\n"
+    "anything (the refusal JSON is printed), 2 a usage or input error, 3 fails --accept, 4\n"
+    "the mean calibrated radius is more than 2 times off the calibration's target field: the\n"
+    "samples are most likely in another unit than the calibration (the verification JSON is\n"
+    "printed with \"field_mismatch\"). With --units, samples in uT, gauss or mG are converted\n"
+    "to the calibration's unit; counts against a field unit is an input error.\n"
     "With --daemon, magcald applies the calibration of session ID (or its newest fit) to the\n"
     "samples of --session ID (default: its current session) and judges them by its configured\n"
-    "limits, overridden by --accept; the same exit statuses (3 also for its own limits).\n";
+    "limits, overridden by --accept; the same exit statuses but 4 (3 also for its own limits).\n";
 
 struct VerifyOptions {
   std::string calibration;
   std::optional<report::AcceptanceLimits> accept;
   input::SampleFileOptions file;
+  report::Units units = report::Units::unknown;  // of the samples in FILE, as given
   std::string input;
   bool help = false;
 };
@@ -53,38 +60,53 @@ struct VerifyOptions {
   throw cli::UsageError(std::string("--") + option + " needs --daemon");
 }
 
+report::Units& units_of(VerifyOptions& options) {
+  return options.units;
+}
+
 // Every option of `magcal verify`: the parser and --help both come from this table. --daemon
 // and what goes with it are served by magcal-client (magcal_main.cpp hands a command line with
 // --daemon over to it), listed here so that one --help names them all.
 const std::vector<cli::Option<VerifyOptions>>& verify_options() {
   using O = VerifyOptions;
   using V = const std::string&;
-  static const std::vector<cli::Option<O>> table = {
-      {{"calibration", "F", "", "the result JSON holding the calibration (required)"},
-       [](O& o, V v) {
-         if (v.empty()) throw std::invalid_argument("is not a file name");
-         o.calibration = v;
-       }},
-      {{"accept", "FILE|k=v,...", "", "acceptance limits, as `magcal fit --accept`"},
-       [](O& o, V v) { o.accept = accept_argument(v); }},
-      {{"columns", "a,b,c", "", "the three columns holding x,y,z (as `magcal fit`)"},
-       [](O& o, V v) {
-         try {
-           o.file.columns = input::parse_column_list(v);
-         } catch (const std::invalid_argument& error) {
-           throw cli::UsageError(error.what());
-         }
-       }},
-      {{"skip-bad", "", "", "skip malformed lines instead of failing"},
-       [](O& o, V) { o.file.skip_bad = true; }},
-      {{"daemon", "URL", "", "ask magcald (e.g. http://127.0.0.1:8750) instead of reading a FILE"},
-       [](O&, V) { throw cli::UsageError("--daemon is served by magcal-client"); }},
-      {{"session", "ID", "", "with --daemon: the session whose samples are verified"},
-       [](O&, V) { needs_daemon("session"); }},
-      {{"token-file", "F", "", "with --daemon: bearer token, first line of F"},
-       [](O&, V) { needs_daemon("token-file"); }},
-      {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
-  };
+  // The rows up to --skip-bad, the --units pair shared with `magcal fit`, then the rest.
+  static const std::vector<cli::Option<O>> table = [] {
+    std::vector<cli::Option<O>> rows = {
+        {{"calibration", "F", "", "the result JSON holding the calibration (required)"},
+         [](O& o, V v) {
+           if (v.empty()) throw std::invalid_argument("is not a file name");
+           o.calibration = v;
+         }},
+        {{"accept", "FILE|k=v,...", "", "acceptance limits, as `magcal fit --accept`"},
+         [](O& o, V v) { o.accept = accept_argument(v); }},
+        {{"columns", "a,b,c", "", "the three columns holding x,y,z (as `magcal fit`)"},
+         [](O& o, V v) {
+           try {
+             o.file.columns = input::parse_column_list(v);
+           } catch (const std::invalid_argument& error) {
+             throw cli::UsageError(error.what());
+           }
+         }},
+        {{"skip-bad", "", "", "skip malformed lines instead of failing"},
+         [](O& o, V) { o.file.skip_bad = true; }},
+        {{"daemon", "URL", "",
+          "ask magcald (e.g. http://127.0.0.1:8750) instead of reading a FILE"},
+         [](O&, V) { throw cli::UsageError("--daemon is served by magcal-client"); }},
+        {{"session", "ID", "", "with --daemon: the session whose samples are verified"},
+         [](O&, V) { needs_daemon("session"); }},
+        {{"token-file", "F", "", "with --daemon: bearer token, first line of F"},
+         [](O&, V) { needs_daemon("token-file"); }},
+        {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
+    };
+    const std::vector<cli::Option<O>> units = units_option_rows<O, units_of>(
+        "unit of the samples in FILE: counts, uT, gauss or mG. uT, gauss and mG are converted "
+        "to the calibration's unit; a unit that cannot be is an error");
+    const auto at = std::find_if(rows.begin(), rows.end(),
+                                 [](const cli::Option<O>& row) { return row.name == "daemon"; });
+    rows.insert(at, units.begin(), units.end());
+    return rows;
+  }();
   return table;
 }
 
@@ -97,6 +119,36 @@ VerifyOptions parse_arguments(int argc, char** argv) {
   if (operands.empty()) throw cli::UsageError("no input file (give a FILE, or - for stdin)");
   options.input = operands[0];
   return options;
+}
+
+// A verification whose mean calibrated radius is off the target field by more than this factor
+// (either way) is no verification: a calibration in counts applied to samples in uT gives a
+// ratio of ~0.04 to ~0.1, uT against gauss 100, mG against uT 10, while a changed soft iron
+// or a bent mount moves it by tens of percent. 2 sits well between the two.
+constexpr double kFieldMismatchFactor = 2.0;
+
+// The samples' unit: --units, or uT for MotionCal Raw: lines (as `magcal fit` reads them).
+report::Units sample_units(const VerifyOptions& options, const input::SampleFile& file,
+                           const std::string& name) {
+  if (file.microtesla_samples == 0) return options.units;
+  if (options.units != report::Units::unknown && options.units != report::Units::microtesla)
+    throw InputError(name + ": MotionCal Raw: lines carry 0.1 uT, read in uT; --units " +
+                     report::to_string(options.units) + " does not apply (give uT or none)");
+  return report::Units::microtesla;
+}
+
+// Brings the samples to the calibration's unit when both are known: converted between uT,
+// gauss and mG, an InputError when one of the two is counts (no gain to convert by).
+void to_calibration_units(std::vector<Eigen::Vector3d>& samples, report::Units from,
+                          report::Units to, const std::string& name,
+                          const std::string& calibration) {
+  if (from == report::Units::unknown || to == report::Units::unknown || from == to) return;
+  const std::optional<double> factor = conversion_factor(from, to);
+  if (!factor)
+    throw InputError(name + ": the samples are in " + report::to_string(from) + ", the " +
+                     "calibration (" + calibration + ") is in " + report::to_string(to) +
+                     ", and counts have no fixed size in a field unit to convert by");
+  for (Eigen::Vector3d& sample : samples) sample *= *factor;
 }
 
 nlohmann::json read_result(const std::string& path) {
@@ -135,6 +187,11 @@ int run(int argc, char** argv) {
   } catch (const input::SampleFileError& error) {
     throw InputError(name + ": " + error.what());
   }
+  const report::Units stored_units =
+      report::parse_units(stored.value("units", std::string("unknown")))
+          .value_or(report::Units::unknown);
+  to_calibration_units(file.samples, sample_units(options, file, name), stored_units, name,
+                       options.calibration);
   const fit::VerificationOutcome outcome =
       fit::verify_calibration(file.samples, calibration.K, calibration.b, calibration.target_field);
   if (!outcome.ok()) {
@@ -146,9 +203,33 @@ int run(int argc, char** argv) {
   }
   nlohmann::json result = report::verification_to_json(*outcome.result, stored);
   result["calibration_source"] = {{"file", options.calibration}};
+  // r_i = |C_i| - target, so the mean radius is the target plus the mean residual.
+  const double target = calibration.target_field;
+  const double ratio = (target + outcome.result->residuals.mean) / target;
+  const bool field_mismatch = !(ratio <= kFieldMismatchFactor && ratio >= 1 / kFieldMismatchFactor);
+  std::string mismatch_message;
+  if (field_mismatch) {
+    const std::string unit = stored_units == report::Units::unknown
+                                 ? std::string("its unit is not recorded")
+                                 : std::string("it is in ") + report::to_string(stored_units);
+    char text[320];
+    std::snprintf(text, sizeof text,
+                  "the mean calibrated radius is %.4g times the calibration's target field %g: "
+                  "the samples are most likely in another unit than the calibration (%s); give "
+                  "the samples' unit with --units, or verify with samples in the calibration's "
+                  "unit",
+                  ratio, target, unit.c_str());
+    mismatch_message = text;
+    result["field_mismatch"] = {
+        {"ratio", ratio}, {"limit", kFieldMismatchFactor}, {"message", mismatch_message}};
+  }
   const bool passed =
       !options.accept || report_acceptance(result, *options.accept, "magcal verify");
   std::fputs((result.dump(2) + "\n").c_str(), stdout);
+  if (field_mismatch) {
+    std::fprintf(stderr, "magcal verify: %s: %s\n", name.c_str(), mismatch_message.c_str());
+    return 4;
+  }
   return passed ? 0 : 3;
 }
 

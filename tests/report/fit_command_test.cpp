@@ -281,6 +281,74 @@ TEST_F(FitCommand, APriorFromAResultJsonIsReadAndKeepsItsK) {
   EXPECT_NEAR(r["verification"]["radius"].get<double>(), 1.0, kUnitRadiusTolerance);
 }
 
+// The ck-explorer capture (gauss) with its magnetometer columns times `factor`: the same
+// rotation in mG (1000) or uT (100).
+std::string scaled_ck_explorer(double factor) {
+  std::istringstream in(slurp(kCkExplorer));
+  std::string line;
+  std::getline(in, line);
+  std::string out = line + "\n";
+  while (std::getline(in, line)) {
+    std::vector<double> v;
+    std::istringstream fields(line);
+    for (std::string field; std::getline(fields, field, ',');) v.push_back(std::stod(field));
+    char text[160];
+    std::snprintf(text, sizeof text, "%.6g,%.6g,%.6g,%.6f,%.6f,%.6f\n", v.at(0), v.at(1), v.at(2),
+                  v.at(3) * factor, v.at(4) * factor, v.at(5) * factor);
+    out += text;
+  }
+  return out;
+}
+
+// A calibration made in gauss applied to the same rotation in uT puts the calibrated samples
+// on a sphere of ~100, not 1: no verification, but a unit mismatch, said so with its own exit
+// status. Told the samples' unit, verify converts them and the rotation verifies.
+TEST_F(FitCommand, VerifyOfSamplesInAnotherUnitFailsNamingTheUnitsUnlessTold) {
+  const RunResult fit = run({"--units", "gauss", kCkExplorer});
+  ASSERT_EQ(fit.exit_status, 0) << fit.err;
+  const fs::path result = write_file("result.json", fit.out);
+  const fs::path in_ut = write_file("in-ut.csv", scaled_ck_explorer(100));
+
+  const RunResult same = run_tool("verify", {"--calibration", result.string(), kCkExplorer});
+  ASSERT_EQ(same.exit_status, 0) << same.err;
+  EXPECT_FALSE(json::parse(same.out).contains("field_mismatch"));
+
+  const RunResult mismatch = run_tool("verify", {"--calibration", result.string(), in_ut.string()});
+  EXPECT_EQ(mismatch.exit_status, 4) << mismatch.err;
+  EXPECT_NE(mismatch.err.find("another unit"), std::string::npos) << mismatch.err;
+  EXPECT_NE(mismatch.err.find("gauss"), std::string::npos) << mismatch.err;
+  const json m = json::parse(mismatch.out);
+  // 100 uT per gauss, and more: the offset b, in gauss, is off by the same factor.
+  EXPECT_GT(m.at("field_mismatch").at("ratio").get<double>(), 100);
+
+  for (const char* option : {"--units", "--input-units"}) {
+    const RunResult told =
+        run_tool("verify", {"--calibration", result.string(), option, "uT", in_ut.string()});
+    ASSERT_EQ(told.exit_status, 0) << told.err;
+    const json t = json::parse(told.out);
+    EXPECT_FALSE(t.contains("field_mismatch"));
+    EXPECT_NEAR(t.at("verification").at("radius").get<double>(), 1.0, kUnitRadiusTolerance);
+    EXPECT_NEAR(t.at("verification").at("radius_std").get<double>(), kCkExplorerRadiusStd,
+                kRadiusStdTolerance);
+  }
+}
+
+// Counts have no fixed size in gauss: a unit verify cannot convert is an input error, and two
+// units that disagree are a usage error, as for `magcal fit`.
+TEST_F(FitCommand, VerifyRefusesUnitsItCannotConvertOrThatDisagree) {
+  const RunResult fit = run({"--units", "gauss", kCkExplorer});
+  ASSERT_EQ(fit.exit_status, 0) << fit.err;
+  const fs::path result = write_file("result.json", fit.out);
+  const RunResult counts =
+      run_tool("verify", {"--calibration", result.string(), "--units", "counts", kCkExplorer});
+  EXPECT_EQ(counts.exit_status, 2);
+  EXPECT_NE(counts.err.find("counts"), std::string::npos) << counts.err;
+  const RunResult both = run_tool("verify", {"--calibration", result.string(), "--units", "uT",
+                                             "--input-units", "mG", kCkExplorer});
+  EXPECT_EQ(both.exit_status, 2);
+  EXPECT_NE(both.err.find("contradicts"), std::string::npos) << both.err;
+}
+
 TEST_F(FitCommand, ABrokenPriorFileIsAnInputError) {
   const fs::path prior = write_file("prior.json", "{\"calibration\": {\"K\": [1, 2]}}");
   const RunResult r = run({"--prior", prior.string(), kBazhin});
