@@ -4,6 +4,11 @@
 //
 // Speed: the input is read in 1 MiB chunks and the output formatted into a 1 MiB buffer with
 // std::to_chars (integers, the common case for counts, take the integer path).
+//
+// Units: the output is in the unit the counters' "units" names, always. MotionCal's integers
+// are 0.1 uT, so by default they are printed in uT; a conversion the stream cannot support
+// (ascii counts to a field unit: a text line carries no gain) is a usage error, found when the
+// format is known and before any sample is printed.
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -12,8 +17,10 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <optional>
 #include <stdexcept>
 #include <string>
+#include <variant>
 #include <vector>
 
 #include "commands.hpp"
@@ -27,6 +34,7 @@ constexpr const char* kDecodeUsageLine = "usage: magcal decode [options] FILE|-"
 
 struct DecodeCommandOptions {
   protocol::DecoderOptions decoder;
+  std::optional<protocol::Units> units;  // --units as given; decoder.units stays counts without
   bool help = false;
 };
 
@@ -57,11 +65,14 @@ const std::vector<cli::Option<DecodeCommandOptions>>& decode_options() {
          if (!chip) throw std::invalid_argument("is not one of " + protocol::chip_names());
          o.decoder.chip = *chip;
        }},
-      {{"units", "U", "counts; motioncal: its 0.1 uT integers",
+      {{"units", "U", "binary: counts; motioncal: uT; ascii: --input-units",
         "unit of the output: counts, uT, gauss or mG (binary: each frame by its own gain; "
-        "motioncal: from 0.1 uT; ascii: from --input-units when that is uT, gauss or mG, else "
-        "unchanged)"},
-       [](O& o, V v) { o.decoder.units = parse_known_units(v); }},
+        "motioncal: from its 0.1 uT, not counts; ascii: from --input-units when both are uT, "
+        "gauss or mG, else a usage error)"},
+       [](O& o, V v) {
+         o.units = parse_known_units(v);
+         o.decoder.units = *o.units;
+       }},
       {{"input-units", "U", "counts", "what ascii lines carry: counts, uT, gauss or mG"},
        [](O& o, V v) { o.decoder.text_units = parse_known_units(v); }},
       {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
@@ -75,8 +86,9 @@ void print_decode_help() {
       "\n\n"
       "Decodes a bridge capture (FILE, or - for stdin) and prints one sample per line, 'x y z'\n"
       "in device axes; the decoder's counters go to stderr as JSON at the end, with the unit of\n"
-      "the output (\"units\"). Exit status: 0 samples decoded, 1 none decoded, 2 usage or input\n"
-      "error.\n"
+      "the output (\"units\"). Values in uT, gauss or mG are printed to 0.00001 gauss (0.001 uT,\n"
+      "0.01 mG), below any supported chip's resolution. Exit status: 0 samples decoded, 1 none\n"
+      "decoded, 2 usage or input error (also a --units the stream cannot be converted to).\n"
       "\n"
       "options:\n" +
       cli::options_help(decode_options());
@@ -90,15 +102,25 @@ class OutputBuffer {
   OutputBuffer(const OutputBuffer&) = delete;
   OutputBuffer& operator=(const OutputBuffer&) = delete;
 
+  // Sets the unit the next samples are printed in: its decimals, and the factor a MotionCal
+  // count (0.1 uT) printed in uT is divided by.
+  void set_units(protocol::Units units, double divisor) {
+    divisor_ = divisor;
+    decimals_ = -1;
+    const double per_gauss = unit_info(units).per_gauss;
+    if (per_gauss > 0)
+      decimals_ = kGaussDecimals - static_cast<int>(std::lround(std::log10(per_gauss)));
+  }
+
   void sample(const protocol::Sample& s) {
     if (kSize - used_ < kMaxLine) flush();
     char* p = buffer_.data() + used_;
     char* const end = buffer_.data() + kSize;
-    p = number(p, end, s.x);
+    p = number(p, end, s.x / divisor_);
     *p++ = ' ';
-    p = number(p, end, s.y);
+    p = number(p, end, s.y / divisor_);
     *p++ = ' ';
-    p = number(p, end, s.z);
+    p = number(p, end, s.z / divisor_);
     *p++ = '\n';
     used_ = static_cast<std::size_t>(p - buffer_.data());
   }
@@ -123,24 +145,72 @@ class OutputBuffer {
   static constexpr std::size_t kSize = 1 << 20;
   static constexpr std::size_t kMaxLine = 3 * 32 + 4;
 
-  static char* number(char* p, char* end, double v) {
-    // Integral values (counts) print as integers; others in the shortest exact form.
+  // The finest step printed in a field unit, 1e-5 gauss (0.001 uT): an eighth of the finest
+  // sensor step (QMC5883L at 2 G, 12000 LSB/G) and far coarser than the rounding of a
+  // conversion, which printed 101 * 0.1 as 10.100000000000001.
+  static constexpr int kGaussDecimals = 5;
+
+  char* number(char* p, char* end, double v) const {
+    // Integral values (counts) print as integers.
     if (v == std::trunc(v) && std::abs(v) < 1e15) {
       return std::to_chars(p, end, static_cast<long long>(v)).ptr;
     }
-    return std::to_chars(p, end, v).ptr;
+    // Counts, and values too large for a fixed form of bounded length: the shortest exact form.
+    if (decimals_ < 0 || !(std::abs(v) < 1e15)) return std::to_chars(p, end, v).ptr;
+    char* const first = p;
+    p = std::to_chars(p, end, v, std::chars_format::fixed, decimals_).ptr;
+    while (p[-1] == '0') --p;  // a fixed form of a non-integer always has a '.'
+    if (p[-1] == '.') --p;
+    if (p - first == 2 && first[0] == '-' && first[1] == '0') {  // rounded to zero
+      first[0] = '0';
+      p = first + 1;
+    }
+    return p;
   }
 
   std::vector<char> buffer_;
   std::size_t used_ = 0;
   bool failed_ = false;
+  int decimals_ = -1;     // fraction digits in a field unit; -1: counts, the shortest form
+  double divisor_ = 1.0;  // 10 for MotionCal's 0.1 uT integers printed in uT
 };
 
-void print_counters(const protocol::Decoder& decoder, const protocol::DecoderOptions& options) {
+// What a decoded stream is printed in, once its format is known: the unit, and what the
+// decoder's values are divided by to be in it.
+struct OutputUnits {
+  protocol::Units units = protocol::Units::counts;
+  double divisor = 1.0;
+};
+
+// MotionCal Raw: fields are integers of 0.1 uT (PJRC MotionCal: 10 LSB/uT).
+constexpr double kMotionCalPerMicrotesla = 10.0;
+
+// The output units for `format`, or a usage error message when --units asks for what the
+// stream cannot give.
+std::variant<OutputUnits, std::string> output_units_for(const DecodeCommandOptions& command,
+                                                        protocol::Format format) {
+  const protocol::DecoderOptions& options = command.decoder;
+  if (format == protocol::Format::motioncal) {
+    if (!command.units) return OutputUnits{protocol::Units::microtesla, kMotionCalPerMicrotesla};
+    if (*command.units == protocol::Units::counts)
+      return std::string(
+          "--units counts: MotionCal Raw: lines carry 0.1 uT, not register "
+          "counts; give uT, gauss or mG (default uT)");
+  }
+  if (format == protocol::Format::ascii && command.units && *command.units != options.text_units &&
+      !conversion_factor(options.text_units, *command.units)) {
+    return std::string("--units ") + to_string(*command.units) + ": the ascii lines carry " +
+           to_string(options.text_units) +
+           " (--input-units), and a text line has no gain to convert by; give --input-units "
+           "with the unit the lines are in (uT, gauss or mG), or no --units";
+  }
+  return OutputUnits{protocol::output_units(options, format), 1.0};
+}
+
+void print_counters(const protocol::Decoder& decoder, protocol::Units units) {
   // One line of JSON, the counters in kCounterFields' order.
   std::string line = std::string("{\"format\": \"") + protocol::to_string(decoder.format()) +
-                     "\", \"units\": \"" +
-                     protocol::to_string(protocol::output_units(options, decoder.format())) + "\"";
+                     "\", \"units\": \"" + protocol::to_string(units) + "\"";
   for (const auto& field : protocol::kCounterFields)
     line += std::string(", \"") + field.name +
             "\": " + std::to_string(decoder.counters().*field.member);
@@ -189,6 +259,22 @@ int run_decode_command(int argc, char** argv) {
   OutputBuffer out;
   std::uint64_t decoded = 0;
   int status = 0;
+  // Before detection, what an undetected stream would be printed in.
+  std::optional<OutputUnits> units;
+  const auto choose_units = [&](protocol::Format format) {
+    auto chosen = output_units_for(command, format);
+    if (const auto* message = std::get_if<std::string>(&chosen)) {
+      usage_error(*message);
+      return false;
+    }
+    units = std::get<OutputUnits>(chosen);
+    out.set_units(units->units, units->divisor);
+    return true;
+  };
+  if (options.format != protocol::Format::automatic && !choose_units(options.format)) {
+    if (fd != STDIN_FILENO) ::close(fd);
+    return 2;
+  }
   for (;;) {
     const ssize_t n = ::read(fd, chunk.data(), chunk.size());
     if (n < 0 && errno == EINTR) continue;
@@ -200,6 +286,11 @@ int run_decode_command(int argc, char** argv) {
     if (n == 0) break;
     samples.clear();
     decoder->feed(chunk.data(), static_cast<std::size_t>(n), samples);
+    if (!units && decoder->format() != protocol::Format::automatic &&
+        !choose_units(decoder->format())) {
+      if (fd != STDIN_FILENO) ::close(fd);
+      return 2;  // a usage error: no counters, whose "units" would be the refused one
+    }
     for (const protocol::Sample& s : samples) out.sample(s);
     decoded += samples.size();
     // A short read means the input is idle (a live tty, a pipe): show what came, don't hold it.
@@ -208,7 +299,8 @@ int run_decode_command(int argc, char** argv) {
   }
   if (fd != STDIN_FILENO) ::close(fd);
   out.flush();
-  print_counters(*decoder, options);
+  print_counters(*decoder, units ? units->units
+                                 : protocol::output_units(options, protocol::Format::automatic));
   if (status != 0) return status;
   return decoded > 0 ? 0 : 1;
 }

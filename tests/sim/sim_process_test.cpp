@@ -124,8 +124,11 @@ TEST_F(SimProcess, FaultyBinaryStreamDecodesOnlyIntactFrames) {
   }
 }
 
+// ascii lines come out as sent; MotionCal's integers of 0.1 uT come out in uT, each the double
+// nearest a tenth of what was sent, as the counters' "units" say.
 TEST_F(SimProcess, TextStreamsDecodeExactly) {
   for (const char* format : {"ascii", "motioncal"}) {
+    const bool motioncal = std::string(format) == "motioncal";
     SCOPED_TRACE(format);
     ASSERT_EQ(run({kSim, "--format", format, "--rate", "0", "--count", "3000", "--seed", "9",
                    "--output", path("capture.txt"), "--samples-out", path("sent.txt")}),
@@ -141,8 +144,95 @@ TEST_F(SimProcess, TextStreamsDecodeExactly) {
     ASSERT_EQ(decoded.size(), sent.size());
     for (std::size_t i = 0; i < sent.size(); ++i) {
       ASSERT_TRUE(sent[i].intact);
-      ASSERT_EQ(decoded[i], sent[i].xyz) << i;
+      std::array<double, 3> expected = sent[i].xyz;
+      if (motioncal)
+        for (double& v : expected) v /= 10;
+      ASSERT_EQ(decoded[i], expected) << i;
     }
+    const std::string counters = read_text(path("counters.json"));
+    EXPECT_NE(counters.find(motioncal ? "\"units\": \"uT\"" : "\"units\": \"counts\""),
+              std::string::npos)
+        << counters;
+  }
+}
+
+// What `magcal decode` prints is in the unit its counters name: a conversion the stream cannot
+// support is refused before any sample is printed, and converted values print without the
+// rounding noise of the conversion (101 * 0.1 is 10.100000000000001 as a double).
+TEST_F(SimProcess, DecodePrintsInTheUnitItNamesOrRefuses) {
+  std::ofstream(path("ascii.txt")) << "100 200 300\n101 -51 7\n";
+  std::ofstream(path("motioncal.txt")) << "Raw:1,2,3,4,5,6,101,-51,300\nUni:0,0,0,0,0,0,0,0,0\n";
+  struct Case {
+    std::vector<std::string> args;
+    int status;
+    std::string out;    // stdout, whole
+    std::string units;  // the counters' "units"; empty: no counters
+    std::string error;  // part of stderr
+  };
+  const std::vector<Case> cases = {
+      {{"ascii.txt"}, 0, "100 200 300\n101 -51 7\n", "counts", ""},
+      {{"--units", "gauss", "ascii.txt"}, 2, "", "", "no gain to convert by"},
+      {{"--format", "ascii", "--units", "uT", "ascii.txt"}, 2, "", "", "--input-units"},
+      {{"--input-units", "uT", "--units", "gauss", "ascii.txt"},
+       0,
+       "1 2 3\n1.01 -0.51 0.07\n",
+       "gauss",
+       ""},
+      {{"motioncal.txt"}, 0, "10.1 -5.1 30\n", "uT", ""},
+      {{"--units", "uT", "motioncal.txt"}, 0, "10.1 -5.1 30\n", "uT", ""},
+      {{"--units", "gauss", "motioncal.txt"}, 0, "0.101 -0.051 0.3\n", "gauss", ""},
+      {{"--units", "mG", "motioncal.txt"}, 0, "101 -51 300\n", "mG", ""},
+      {{"--units", "counts", "motioncal.txt"}, 2, "", "", "0.1 uT, not register counts"},
+  };
+  for (const Case& c : cases) {
+    std::string legend;
+    for (const std::string& arg : c.args) legend += arg + " ";
+    SCOPED_TRACE(legend);
+    std::vector<std::string> argv = {kMagcal, "decode"};
+    for (const std::string& arg : c.args)
+      argv.push_back(arg.ends_with(".txt") ? path(arg.c_str()) : arg);
+    SpawnOptions io;
+    io.stdout_path = path("out.txt");
+    io.stderr_path = path("err.txt");
+    EXPECT_EQ(run(argv, io), c.status);
+    EXPECT_EQ(read_text(path("out.txt")), c.out);
+    const std::string err = read_text(path("err.txt"));
+    if (c.units.empty()) {
+      EXPECT_EQ(err.find("\"units\""), std::string::npos) << err;
+    } else {
+      EXPECT_NE(err.find("\"units\": \"" + c.units + "\""), std::string::npos) << err;
+    }
+    EXPECT_NE(err.find(c.error), std::string::npos) << err;
+  }
+}
+
+// Binary frames converted by their gain print to 0.00001 G (0.001 uT), below any chip's step,
+// and read back within half that step of the exact conversion.
+TEST_F(SimProcess, DecodedBinaryFramesInUtPrintToAThousandthOfAMicrotesla) {
+  ASSERT_EQ(run({kSim, "--rate", "0", "--count", "500", "--seed", "7", "--output",
+                 path("capture.bin"), "--samples-out", path("sent.txt")}),
+            0);
+  SpawnOptions io;
+  io.stdout_path = path("counts.txt");
+  io.stderr_path = path("counters.json");
+  ASSERT_EQ(run({kMagcal, "decode", path("capture.bin")}, io), 0);
+  io.stdout_path = path("ut.txt");
+  ASSERT_EQ(run({kMagcal, "decode", "--units", "uT", path("capture.bin")}, io), 0);
+  const auto counts = read_decoded(path("counts.txt"));
+  const auto ut = read_decoded(path("ut.txt"));
+  ASSERT_EQ(counts.size(), ut.size());
+  ASSERT_GT(counts.size(), 0u);
+  const std::string text = read_text(path("ut.txt"));
+  // The simulator's default HMC5883L gain: 1090 LSB/gauss, 100 uT per gauss.
+  constexpr double kUtPerCount = 100.0 / 1090;
+  for (std::size_t i = 0; i < counts.size(); ++i)
+    for (std::size_t k = 0; k < 3; ++k)
+      ASSERT_NEAR(ut[i][k], counts[i][k] * kUtPerCount, 0.0005) << i;
+  for (std::istringstream in(text); in;) {
+    std::string number;
+    if (!(in >> number)) break;
+    const auto point = number.find('.');
+    ASSERT_TRUE(point == std::string::npos || number.size() - point - 1 <= 3) << number;
   }
 }
 
