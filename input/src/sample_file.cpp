@@ -39,6 +39,24 @@ std::string_view trim(std::string_view text) {
   return text;
 }
 
+// Text from a file, quoted for a message: control bytes (NUL, ESC, ...) and DEL written as
+// \xNN, so a message is neither cut at a NUL nor turned into a terminal escape sequence.
+std::string in_quotes(std::string_view text) {
+  std::string out = "'";
+  for (const char c : text) {
+    const auto byte = static_cast<unsigned char>(c);
+    if (byte < 0x20 || byte == 0x7f) {
+      constexpr char kHex[] = "0123456789abcdef";
+      out += "\\x";
+      out += kHex[byte >> 4];
+      out += kHex[byte & 0xf];
+    } else {
+      out += c;
+    }
+  }
+  return out + "'";
+}
+
 // Splits a line into fields. A separator is a run of blanks holding at most one comma, so
 // "1, 2, 3", "1 2 3" and "1,2,3" all have three fields while "1,,3" has an empty second one.
 void split_fields(std::string_view line, std::vector<std::string_view>& fields) {
@@ -157,12 +175,14 @@ struct DigitRun {
 // separate splitter and parser each read every character: 14 % and 11 % of a 1e6-line `magcal
 // fit` in perf). The value is parse_short_decimal's, an exact integer over an exact power of
 // ten. Only the fields up to the last selected column are looked at, as the general path
-// checks no others. Returns false, having changed nothing, on any line it does not fully
-// understand (a comment, a tag, a timestamp, an empty or unusual field, exponents, '+', long
-// numbers): that line goes the general way, so both give the same samples, errors and counts.
-// Needs kLineSlackBytes readable past the line's end.
-bool parse_plain_line(std::string_view line, const std::array<std::size_t, 3>& columns,
-                      Eigen::Vector3d& sample) {
+// checks no others; the fields after them are only counted. Returns the line's field count, for
+// the caller to compare with the file's first data line's, or 0, having changed nothing, on any
+// line it does not fully understand (a comment, a tag, a timestamp, an empty or unusual field,
+// exponents,
+// '+', long numbers): that line goes the general way, so both give the same samples, errors and
+// counts. Needs kLineSlackBytes readable past the line's end.
+std::size_t parse_plain_line(std::string_view line, const std::array<std::size_t, 3>& columns,
+                             Eigen::Vector3d& sample) {
   static constexpr std::uint64_t kIntegerPowersOfTen[] = {1,     10,     100,     1000,
                                                           10000, 100000, 1000000, 10000000};
   const std::size_t last_column = std::max({columns[0], columns[1], columns[2]});
@@ -170,27 +190,27 @@ bool parse_plain_line(std::string_view line, const std::array<std::size_t, 3>& c
   const char* const end = p + line.size();
   while (p != end && is_blank(*p)) ++p;
   // Not a comment, a JSON object or a tagged record ("Raw:"), which start otherwise.
-  if (p == end || !(is_digit(*p) || *p == '-')) return false;
+  if (p == end || !(is_digit(*p) || *p == '-')) return 0;
   for (std::size_t field = 0;; ++field) {
     const bool selected = field == columns[0] || field == columns[1] || field == columns[2];
     if (selected) {
       const bool negative = *p == '-';
       if (negative) ++p;
       const DigitRun integer = digit_run(p, end);
-      if (integer.length == 0 || integer.length == 8) return false;
+      if (integer.length == 0 || integer.length == 8) return 0;
       p += integer.length;
       std::uint64_t whole = integer.value;
       int fraction_digits = 0;
       if (p != end && *p == '.') {
         ++p;
         const DigitRun fraction = digit_run(p, end);
-        if (fraction.length == 0 || fraction.length == 8) return false;
+        if (fraction.length == 0 || fraction.length == 8) return 0;
         p += fraction.length;
         fraction_digits = fraction.length;
         // At most 7 + 7 digits: below parse_short_decimal's 15, an exact double.
         whole = whole * kIntegerPowersOfTen[fraction_digits] + fraction.value;
       }
-      if (p != end && *p != ',' && !is_blank(*p)) return false;
+      if (p != end && *p != ',' && !is_blank(*p)) return 0;
       const double magnitude =
           static_cast<double>(whole) / kPowersOfTen[static_cast<std::size_t>(fraction_digits)];
       const double value = negative ? -magnitude : magnitude;
@@ -202,19 +222,39 @@ bool parse_plain_line(std::string_view line, const std::array<std::size_t, 3>& c
       // serial-monitor timestamp, "12:01:02.345 ->", is dropped before the fields are split).
       const char* const begin = p;
       while (p != end && *p != ',' && !is_blank(*p)) {
-        if (*p == ':') return false;
+        if (*p == ':') return 0;
         ++p;
       }
-      if (p == begin) return false;
+      if (p == begin) return 0;
     }
-    if (field == last_column) return true;
+    if (field == last_column) {
+      // The rest counted as split_fields splits it: blanks with at most one comma between
+      // fields, and a trailing comma leaves an empty last field. A three-column line has no
+      // rest: one test of p.
+      std::size_t count = field + 1;
+      while (true) {
+        while (p != end && is_blank(*p)) ++p;
+        if (p == end) break;
+        if (*p == ',') {
+          ++p;
+          while (p != end && is_blank(*p)) ++p;
+          if (p == end) {
+            ++count;
+            break;
+          }
+        }
+        ++count;
+        while (p != end && *p != ',' && !is_blank(*p)) ++p;
+      }
+      return count;
+    }
     // The separator: blanks, at most one comma, blanks; the next field must start after it.
     while (p != end && is_blank(*p)) ++p;
     if (p != end && *p == ',') {
       ++p;
       while (p != end && is_blank(*p)) ++p;
     }
-    if (p == end || *p == ',') return false;
+    if (p == end || *p == ',') return 0;
   }
 }
 
@@ -238,11 +278,38 @@ bool is_number_token(std::string_view text) {
   return kind != NumberKind::not_a_number;
 }
 
+// True for a data line written with decimal commas: two or more fields separated by blanks,
+// each a number once its one comma is read as a decimal point, one of them with a comma
+// ("1,5 2,5 3,5"). Read the usual way it would be six fields, and the wrong three fitted.
+bool uses_decimal_commas(std::string_view line) {
+  std::size_t tokens = 0;
+  bool any_comma = false;
+  line = trim(line);
+  while (!line.empty()) {
+    std::size_t end = 0;
+    while (end < line.size() && !is_blank(line[end])) ++end;
+    std::string token(line.substr(0, end));
+    const std::size_t comma = token.find(',');
+    if (comma != std::string::npos) {
+      if (token.find(',', comma + 1) != std::string::npos || comma == 0 ||
+          comma + 1 == token.size() || !is_digit(token[comma - 1]) || !is_digit(token[comma + 1]))
+        return false;
+      token[comma] = '.';
+      any_comma = true;
+    }
+    double ignored = 0;
+    if (parse_number(token, ignored) != NumberKind::finite) return false;
+    ++tokens;
+    line = trim(line.substr(end));
+  }
+  return any_comma && tokens >= 2;
+}
+
 std::string list_names(const std::vector<std::string>& names) {
   std::string out;
   for (std::size_t i = 0; i < names.size(); ++i) {
     if (i > 0) out += ", ";
-    out += "'" + names[i] + "'";
+    out += in_quotes(names[i]);
   }
   return out;
 }
@@ -403,7 +470,8 @@ class SampleFileReader {
     for (const std::string& spec : options_.columns) {
       if (is_index_spec(spec)) {
         if (spec.size() > 9 || std::stoul(spec) == 0) {
-          throw SampleFileError(0, "column index '" + spec + "' is not a 1-based column number");
+          throw SampleFileError(
+              0, "column index " + in_quotes(spec) + " is not a 1-based column number");
         }
       } else {
         needs_header_ = true;
@@ -414,9 +482,12 @@ class SampleFileReader {
 
   void feed(std::string_view line, std::size_t line_number) {
     bytes_fed_ += line.size() + 1;
-    if (columns_known_ && state_ == ReaderState::expecting_data && !json_keys_) {
+    if (semicolon_separated_) line = with_semicolons_read(line);
+    // The first data line goes the general way: it sets the field count the others must have
+    // (so once it is set, the columns are known and the header is behind).
+    if (field_count_ != 0 && !json_keys_) {
       Eigen::Vector3d sample;
-      if (parse_plain_line(line, file_.columns, sample)) {
+      if (parse_plain_line(line, file_.columns, sample) == field_count_) {
         keep(sample);
         return;
       }
@@ -426,6 +497,11 @@ class SampleFileReader {
     if (trimmed.front() == '{') {
       feed_json(trimmed, line_number);
       return;
+    }
+    // A ';' before any data line: a spreadsheet's export, whose commas are decimal commas.
+    if (!semicolon_separated_ && field_count_ == 0 && trimmed.find(';') != std::string_view::npos) {
+      semicolon_separated_ = true;
+      trimmed = with_semicolons_read(trimmed);
     }
     bool motioncal_raw = false;
     if (const auto tag = record_tag(trimmed)) {
@@ -471,6 +547,16 @@ class SampleFileReader {
       file_.columns = kMotionCalRawColumns;
       columns_known_ = true;
     }
+    // A property of the file, so an error even with skip_bad: every line would be misread.
+    if (field_count_ == 0 && !motioncal_raw && !semicolon_separated_ &&
+        uses_decimal_commas(trimmed)) {
+      throw SampleFileError(
+          line_number, "line " + std::to_string(line_number) + ": " + in_quotes(trimmed) +
+                           " is written with decimal commas, which would read as " +
+                           std::to_string(fields_.size()) +
+                           " fields; save the file with decimal points, or with ';' between the "
+                           "fields (then its commas are read as decimal points)");
+    }
     if (!columns_known_ && !choose_default_columns(line_number)) {
       ++file_.skipped_lines;  // only reached with skip_bad
       return;
@@ -483,6 +569,18 @@ class SampleFileReader {
         return;
       }
       throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " + problem);
+    }
+    // After the sample's own checks, whose messages say more ("too few fields").
+    if (field_count_ != 0 && fields_.size() != field_count_) {
+      skip_or_throw(line_number, std::to_string(fields_.size()) +
+                                     " fields where the data lines have " +
+                                     std::to_string(field_count_) + " (as line " +
+                                     std::to_string(first_data_line_) + ", the first)");
+      return;
+    }
+    if (field_count_ == 0) {
+      field_count_ = fields_.size();
+      first_data_line_ = line_number;
     }
     if (motioncal_raw && options_.columns.empty()) {
       sample /= kMotionCalRawPerMicrotesla;  // a division: -51 becomes the double nearest -5.1
@@ -545,6 +643,18 @@ class SampleFileReader {
     }
   }
 
+  // A line of a ';'-separated file as the usual rules read it: ';' a blank, ',' a decimal point.
+  // Copied, with kLineSlackBytes after it for parse_plain_line.
+  std::string_view with_semicolons_read(std::string_view line) {
+    semicolon_line_.assign(line);
+    for (char& c : semicolon_line_) {
+      if (c == ';') c = ' ';
+      if (c == ',') c = '.';
+    }
+    semicolon_line_.append(kLineSlackBytes, '\0');
+    return std::string_view(semicolon_line_).substr(0, line.size());
+  }
+
   // The chunk to the sink, then emptied (its capacity stays: one buffer for the whole scan).
   void hand_on_chunk() {
     file_.sample_count += chunk_.size();
@@ -583,8 +693,8 @@ class SampleFileReader {
       }
       const auto found = std::find(names.begin(), names.end(), spec);
       if (found == names.end()) {
-        throw SampleFileError(line_number, "no column named '" + spec + "'; the header (line " +
-                                               std::to_string(line_number) +
+        throw SampleFileError(line_number, "no column named " + in_quotes(spec) +
+                                               "; the header (line " + std::to_string(line_number) +
                                                ") has: " + list_names(names));
       }
       file_.columns[i] = static_cast<std::size_t>(found - names.begin());
@@ -599,8 +709,8 @@ class SampleFileReader {
     const std::vector<std::string>& names = *file_.header;
     for (std::size_t column : file_.columns) {
       if (column < names.size() && other_sensor_axis(names[column])) {
-        file_.warnings.push_back("the fitted columns include '" + names[column] +
-                                 "', named like another sensor's (accelerometer or gyroscope), "
+        file_.warnings.push_back("the fitted columns include " + in_quotes(names[column]) +
+                                 ", named like another sensor's (accelerometer or gyroscope), "
                                  "not a magnetometer's; choose them with --columns");
         return;
       }
@@ -718,7 +828,7 @@ class SampleFileReader {
               : "only " + std::to_string(found) + " of its fields are numbers, a sample needs 3";
       for (std::string_view field : fields_) {
         if (!is_number_token(field)) {
-          problem += "; '" + std::string(field) + "' is not a number";
+          problem += "; " + in_quotes(field) + " is not a number";
           break;
         }
       }
@@ -749,17 +859,17 @@ class SampleFileReader {
       }
       // The error path only: build the message.
       const std::string where = "field " + std::to_string(column + 1);
-      const std::string quoted = " '" + std::string(text) + "'";
+      const std::string quoted_text = " " + in_quotes(text);
       switch (kind) {
         case NumberKind::non_finite:
-          problem = where + quoted + " is not a finite number";
+          problem = where + quoted_text + " is not a finite number";
           break;
         case NumberKind::out_of_range:
-          problem = where + quoted + " is out of range";
+          problem = where + quoted_text + " is out of range";
           break;
         case NumberKind::not_a_number:
         case NumberKind::finite:
-          problem = text.empty() ? where + " is empty" : where + quoted + " is not a number";
+          problem = text.empty() ? where + " is empty" : where + quoted_text + " is not a number";
           break;
       }
       return false;
@@ -776,8 +886,12 @@ class SampleFileReader {
   bool columns_known_ = false;  // file_.columns holds the columns to read
   std::vector<std::string_view> fields_;
   std::optional<std::array<JsonPath, 3>> json_keys_;  // chosen on the first JSON object
-  std::size_t expected_bytes_ = 0;  // the input's size, until the samples are reserved for it
-  std::size_t bytes_fed_ = 0;       // bytes of the lines fed so far
+  std::size_t expected_bytes_ = 0;    // the input's size, until the samples are reserved for it
+  std::size_t bytes_fed_ = 0;         // bytes of the lines fed so far
+  std::size_t field_count_ = 0;       // fields of the first data line; 0 before it
+  std::size_t first_data_line_ = 0;   // its line number
+  bool semicolon_separated_ = false;  // fields separated by ';', commas decimal commas
+  std::string semicolon_line_;        // the current line of such a file, as read
 };
 
 }  // namespace

@@ -108,9 +108,11 @@ TEST(SampleFile, ReadsEveryPlainDecimalToTheBitAsStrtodDoes) {
 }
 
 // A data line after the first is read by a one-scan path that hands any line it does not fully
-// understand to the general reader; the first line always goes the general way. So each random
-// line, read as the first (after no other) and as the second (after "0,0,0"), must give the same
-// sample, or the same error, or be skipped alike: the fast path changes nothing it reads.
+// understand to the general reader; the first line always goes the general way, and sets the
+// field count the others must have. So each random line, read as the first and again as the
+// second (after itself), must give the same sample, or the same error, or be skipped alike: the
+// fast path changes nothing it reads. And a line the general way refuses or skips as the first
+// is never a sample after another data line ("0,0,0,0,0").
 TEST(SampleFile, ReadsADataLineAsTheFirstLineIsRead) {
   std::mt19937_64 random(5883);
   const auto pick = [&random](const std::vector<std::string>& from) {
@@ -155,31 +157,45 @@ TEST(SampleFile, ReadsADataLineAsTheFirstLineIsRead) {
                  columns[2]);
     for (const bool skip_bad : {false, true}) {
       std::optional<SampleFile> alone;
-      std::optional<SampleFile> second;
+      std::optional<SampleFile> twice;
+      std::optional<SampleFile> after_other;
       std::string alone_error;
-      std::string second_error;
+      std::string twice_error;
+      std::string after_other_error;
       try {
         alone = read(line + "\n", columns, skip_bad);
       } catch (const SampleFileError& e) {
         alone_error = strip_line_number(e.what());
       }
       try {
-        second = read("0,0,0,0,0\n" + line + "\n", columns, skip_bad);
+        twice = read(line + "\n" + line + "\n", columns, skip_bad);
       } catch (const SampleFileError& e) {
-        second_error = strip_line_number(e.what());
+        twice_error = strip_line_number(e.what());
+      }
+      try {
+        after_other = read("0,0,0,0,0\n" + line + "\n", columns, skip_bad);
+      } catch (const SampleFileError& e) {
+        after_other_error = e.what();
       }
       // As a first line, a line with few numbers is a header or metadata, not a bad sample.
       if (alone && (alone->header || alone->ignored_lines > 0)) continue;
       ++fast_candidates;
-      ASSERT_EQ(alone_error, second_error);
+      ASSERT_EQ(alone_error, twice_error);
+      // Decimal commas are looked for on the first data line only: after another, such a line
+      // is read as the fields it has.
+      const bool decimal_commas = alone_error.find("decimal commas") != std::string::npos;
+      if ((!alone || alone->samples.empty()) && !decimal_commas) {
+        EXPECT_TRUE(!after_other || after_other->samples.size() == 1) << after_other_error;
+        EXPECT_EQ(alone.has_value(), after_other.has_value()) << after_other_error;
+      }
       if (!alone) continue;
-      ASSERT_TRUE(second);
-      ASSERT_EQ(second->samples.size(), alone->samples.size() + 1);
-      EXPECT_EQ(second->skipped_lines, alone->skipped_lines);
-      EXPECT_EQ(second->ignored_lines, alone->ignored_lines);
+      ASSERT_TRUE(twice);
+      ASSERT_EQ(twice->samples.size(), 2 * alone->samples.size());
+      EXPECT_EQ(twice->skipped_lines, 2 * alone->skipped_lines);
+      EXPECT_EQ(twice->ignored_lines, 2 * alone->ignored_lines);
       if (!alone->samples.empty()) {
         for (Eigen::Index axis = 0; axis < 3; ++axis) {
-          ASSERT_EQ(std::bit_cast<std::uint64_t>(second->samples[1](axis)),
+          ASSERT_EQ(std::bit_cast<std::uint64_t>(twice->samples[1](axis)),
                     std::bit_cast<std::uint64_t>(alone->samples[0](axis)));
         }
       }
@@ -272,6 +288,74 @@ TEST(SampleFile, SkipBadAlsoSkipsABadFirstDataLineBeforeChoosingColumns) {
   const SampleFile file = read("1 abc\n1 2 3\n", {}, true);
   ASSERT_EQ(file.samples.size(), 1u);
   EXPECT_EQ(file.skipped_lines, 1u);
+}
+
+// One line of another width among the data lines is not a sample of the same columns: on the
+// fast path (plain numbers, the line's first fields are fine) as on the general one.
+TEST(SampleFile, ALineWithAnotherFieldCountThanTheFirstDataLineIsBad) {
+  for (const char* odd : {"7 8 9 10 11 12", "7 8 9 x", "7,8,9,", "12:01:02.345 -> 7 8 9 10"}) {
+    SCOPED_TRACE(odd);
+    const std::string text = "1 2 3\n4 5 6\n" + std::string(odd) + "\n1 1 1\n";
+    try {
+      read(text);
+      ADD_FAILURE() << "no error";
+    } catch (const SampleFileError& error) {
+      EXPECT_EQ(error.line(), 3u);
+      EXPECT_NE(std::string(error.what()).find("line 3: "), std::string::npos) << error.what();
+      EXPECT_NE(std::string(error.what()).find("fields where the data lines have 3 (as line 1"),
+                std::string::npos)
+          << error.what();
+    }
+    const SampleFile skipped = read(text, {}, true);
+    EXPECT_EQ(skipped.samples.size(), 3u);
+    EXPECT_EQ(skipped.skipped_lines, 1u);
+  }
+  // Selected columns do not change the rule: the line has fields the others have not.
+  const SampleFile wide = read("1 2 3 4\n5 6 7 8\n9 9 9 9 9\n", {"1", "2", "3"}, true);
+  EXPECT_EQ(wide.samples.size(), 2u);
+  EXPECT_EQ(wide.skipped_lines, 1u);
+}
+
+TEST(SampleFile, DecimalCommasBetweenBlanksAreNamedNotReadAsSixColumns) {
+  for (const char* text : {"1,5 2,5 3,5\n4,5 5,5 6,5\n", "# log\nmx my mz\n-1,5\t2 3,25\n"}) {
+    SCOPED_TRACE(text);
+    for (const bool skip_bad : {false, true}) {
+      try {
+        read(text, {}, skip_bad);
+        ADD_FAILURE() << "no error";
+      } catch (const SampleFileError& error) {
+        EXPECT_NE(std::string(error.what()).find("decimal commas"), std::string::npos)
+            << error.what();
+      }
+    }
+  }
+  // Commas as separators stay separators.
+  EXPECT_EQ(read("1,5,2\n1, 5, 2\n").samples.size(), 2u);
+}
+
+TEST(SampleFile, ASemicolonSeparatedFileReadsItsCommasAsDecimalPoints) {
+  const SampleFile file = read("mx;my;mz\n1,5;-2,25;3\n4.5; 5,5 ;6,5\n", {"mx", "my", "mz"});
+  ASSERT_EQ(file.samples.size(), 2u);
+  EXPECT_EQ(file.samples[0], Eigen::Vector3d(1.5, -2.25, 3));
+  EXPECT_EQ(file.samples[1], Eigen::Vector3d(4.5, 5.5, 6.5));
+  EXPECT_EQ(read("1,5;2,5;3,5\n").samples.at(0), Eigen::Vector3d(1.5, 2.5, 3.5));
+}
+
+// A line quoted in a message: a NUL would end the message where it is printed, an ESC would
+// reach the terminal.
+TEST(SampleFile, MessagesQuoteControlBytesEscaped) {
+  std::string text = "1 2 3\n1 a";
+  text += '\0';
+  text += "b\x1b[2J 3\n";
+  try {
+    read(text);
+    FAIL() << "no error";
+  } catch (const SampleFileError& error) {
+    const std::string message = error.what();
+    EXPECT_NE(message.find("'a\\x00b\\x1b[2J'"), std::string::npos) << message;
+    EXPECT_EQ(message.find('\0'), std::string::npos);
+    EXPECT_EQ(message.find('\x1b'), std::string::npos);
+  }
 }
 
 TEST(SampleFile, UnknownColumnNameListsTheHeadersNames) {

@@ -349,6 +349,35 @@ TEST_F(FitCommand, VerifyRefusesUnitsItCannotConvertOrThatDisagree) {
   EXPECT_NE(both.err.find("contradicts"), std::string::npos) << both.err;
 }
 
+// Lines as a user meets them on the terminal: a stray wider line, decimal commas, a line with
+// a NUL and an ESC in it. Each is an input error naming its line, and the message shows the
+// control bytes escaped, whole.
+TEST_F(FitCommand, SuspectLinesAreNamedAndQuotedWithTheirControlBytesEscaped) {
+  std::string rows;
+  for (int i = 0; i < 20; ++i) rows += std::to_string(i) + " " + std::to_string(i % 7) + " 3\n";
+  const fs::path wide = write_file("wide.txt", rows + "1 2 3 4 5 6\n" + rows);
+  const RunResult w = run({wide.string()});
+  EXPECT_EQ(w.exit_status, 2);
+  EXPECT_NE(w.err.find("line 21: 6 fields where the data lines have 3"), std::string::npos)
+      << w.err;
+
+  const fs::path commas = write_file("commas.txt", "1,5 2,5 3,5\n4,5 5,5 6,5\n");
+  const RunResult c = run({commas.string()});
+  EXPECT_EQ(c.exit_status, 2);
+  EXPECT_NE(c.err.find("line 1: '1,5 2,5 3,5' is written with decimal commas"), std::string::npos)
+      << c.err;
+
+  std::string control = rows + "1 a";
+  control += '\0';
+  control += "b\x1b[31m 3\n";
+  const fs::path bytes = write_file("control.txt", control);
+  const RunResult b = run({bytes.string()});
+  EXPECT_EQ(b.exit_status, 2);
+  EXPECT_NE(b.err.find("line 21: field 2 'a\\x00b\\x1b[31m' is not a number"), std::string::npos)
+      << b.err;
+  EXPECT_EQ(b.err.find('\x1b'), std::string::npos);
+}
+
 TEST_F(FitCommand, ABrokenPriorFileIsAnInputError) {
   const fs::path prior = write_file("prior.json", "{\"calibration\": {\"K\": [1, 2]}}");
   const RunResult r = run({"--prior", prior.string(), kBazhin});

@@ -58,6 +58,12 @@ class SampleFileError : public std::runtime_error {
 //
 // Rules:
 // - A separator is a run of spaces/tabs holding at most one comma; "1,,3" has an empty field 2.
+// - A file with a ';' on a line before its first data line is ';'-separated (a European
+//   spreadsheet's export): from that line on ';' separates and ',' is a decimal comma, so
+//   "1,5;2,5;3,5" is the sample (1.5, 2.5, 3.5).
+// - A first data line written with decimal commas between blanks ("1,5 2,5 3,5") is an error
+//   even with skip_bad: read the usual way it would give six fields and the wrong columns.
+// - Every data line has as many fields as the first one: a line with more or fewer is malformed.
 // - Before the header or the first data line, a line with fewer than three numbers is metadata
 //   (a logger's "Fs,50.00", "Initialization time,60"): counted in ignored_lines.
 // - The header is the first such line none of whose fields is a number; its names are kept.
@@ -76,6 +82,7 @@ class SampleFileError : public std::runtime_error {
 //   object {x, y, z} under "mag", "magnetometer", "compass" or "m".
 // - Malformed (an error naming the line, or skipped and counted with skip_bad): a selected field
 //   missing, empty, not a number, out of range, NaN or Inf. Fields not selected are not checked.
+// - Text of the file quoted in a message has its control bytes (NUL, ESC, ...) written \xNN.
 // - An unknown column name or a bad column spec is an error even with skip_bad (line 0, or the
 //   header's line), listing the header's names.
 // - A line longer than kMaxLineBytes is malformed (the reader holds one buffer of that size).
