@@ -320,6 +320,8 @@ json DaemonService::status() {
   const double uptime =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
   json store = store_.status_json();  // one snapshot: state and session.state agree
+  const auto no_commands =
+      device_routes_ ? device_routes_->commands_unavailable_reason() : std::nullopt;
   return {
       {"state", std::move(store["state"])},
       {"version", MAGCAL_VERSION},
@@ -336,6 +338,7 @@ json DaemonService::status() {
         {"reconnects", device.reconnects},
         {"sensor", to_string(device.sensor)},
         {"bridge", device_routes_ ? device_routes_->status_json() : json(nullptr)},
+        {"commands_unavailable", no_commands ? json(*no_commands) : json(nullptr)},
         {"error", device.error ? json(*device.error) : json(nullptr)}}},
       {"session", std::move(store["session"])},
       {"counters", counters},

@@ -229,9 +229,14 @@ protocol::Units DeviceReader::sample_units() const {
   return protocol::output_units(decoder_options(), detected_format_);
 }
 
+protocol::Chip DeviceReader::chip_in_use() const {
+  if (identity_ && identity_->chip) return *identity_->chip;
+  return frame_chip_.value_or(config_.chip);
+}
+
 protocol::Chip DeviceReader::sample_chip() const {
   std::lock_guard lock(status_mutex_);
-  return frame_chip_.value_or(config_.chip);
+  return chip_in_use();
 }
 
 DeviceStatus DeviceReader::status() const {
@@ -241,7 +246,7 @@ DeviceStatus DeviceReader::status() const {
   status.path = config_.display_path;
   status.connected = connected_;
   status.format = protocol::to_string(detected_format_);
-  status.chip = protocol::to_string(config_.chip);
+  status.chip = protocol::to_string(chip_in_use());
   if (last_frame_at_)
     status.last_frame_age_s = std::chrono::duration<double>(now - *last_frame_at_).count();
   if (connected_) {

@@ -101,7 +101,8 @@ class DeviceReader {
   // The unit of the samples handed to the store (protocol::output_units of the format being
   // decoded): the configured unit, except ascii lines kept in their declared one.
   protocol::Units sample_units() const;
-  // The chip named by the last binary frame, else the configured one (the exports' driver).
+  // The chip /status names and the exports' driver: identify's answer, else the chip of the
+  // last binary frame, else the configured one.
   protocol::Chip sample_chip() const;
   // Logs stale transitions (called by the housekeeping timer).
   void check_stale();
@@ -134,6 +135,7 @@ class DeviceReader {
   void fail_pending();  // disconnect: every pending command ends `disconnected`
   void identify_on_connect(int attempt = 0);
   void track_gain(const std::vector<protocol::Sample>& samples);
+  protocol::Chip chip_in_use() const;  // sample_chip(), status_mutex_ held
 
   // One command waiting for its ack (I/O thread only).
   struct Pending {

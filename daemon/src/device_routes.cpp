@@ -72,16 +72,20 @@ json supported_json(protocol::Chip chip) {
 DeviceRoutes::DeviceRoutes(DeviceReader& device, SessionStore& store)
     : device_(device), store_(store) {}
 
-std::optional<Reply> DeviceRoutes::commands_unavailable() const {
+std::optional<std::string> DeviceRoutes::commands_unavailable_reason() const {
   const protocol::Format format =
       protocol::parse_format(device_.status().format).value_or(protocol::Format::automatic);
   if (format == protocol::Format::ascii || format == protocol::Format::motioncal)
-    return error_reply(501, "NOT_SUPPORTED",
-                       std::string("the device sends ") + protocol::to_string(format) +
-                           " text: it has no commands (binary bridges only)");
+    return std::string("the device sends ") + protocol::to_string(format) +
+           " text: it has no commands (binary bridges only)";
   if (device_.commands_unanswered() && !device_.identity())
-    return error_reply(501, "NOT_SUPPORTED",
-                       "the bridge did not answer identify: its firmware has no commands");
+    return std::string("the bridge did not answer identify: its firmware has no commands");
+  return std::nullopt;
+}
+
+std::optional<Reply> DeviceRoutes::commands_unavailable() const {
+  if (auto reason = commands_unavailable_reason())
+    return error_reply(501, "NOT_SUPPORTED", *reason);
   return std::nullopt;
 }
 
@@ -126,6 +130,7 @@ json DeviceRoutes::device_json(const protocol::BridgeIdentity& id) const {
 }
 
 json DeviceRoutes::status_json() const {
+  if (commands_unavailable_reason()) return nullptr;
   const auto id = device_.identity();
   return id ? device_json(*id) : json(nullptr);
 }

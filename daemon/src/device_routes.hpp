@@ -29,9 +29,12 @@ class DeviceRoutes {
   web::Reply device();                               // GET /device: identify, live
   web::Reply configure(const nlohmann::json& body);  // POST /device/config
   web::Reply self_test();                            // POST /selftest
-  // /status device.bridge: what identify said on this connection (null before, or without
-  // commands), no command sent.
+  // /status device.bridge: what identify said on this connection (null before it answered, and
+  // when commands_unavailable_reason() is set: /device would be a 501), no command sent.
   nlohmann::json status_json() const;
+  // Why the device takes no commands (a text format, identify unanswered), null if it may.
+  // /status device.commands_unavailable and every command route's 501 both say this.
+  std::optional<std::string> commands_unavailable_reason() const;
 
  private:
   // Sends one command and waits; an error reply when there is no usable answer.

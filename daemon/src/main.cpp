@@ -204,7 +204,11 @@ int run(const Options& options, const std::vector<std::string>& args) {
   if (is_sim(options.device)) {
     magcal::sim::SimOptions sim_options;
     try {
-      sim_options = magcal::sim::parse_sim_spec(options.device);
+      // --chip is the simulated chip unless the spec names one (its later key wins), so
+      // /status, identify and the frames name one chip.
+      const std::string keys = options.device.size() > 4 ? options.device.substr(4) : "";
+      sim_options = magcal::sim::parse_sim_spec(
+          std::string("chip=") + magcal::protocol::to_string(options.chip) + "," + keys);
     } catch (const std::invalid_argument& error) {
       log::error(std::string("--device ") + options.device + ": " + error.what());
       return kExitUsage;
@@ -216,6 +220,7 @@ int run(const Options& options, const std::vector<std::string>& args) {
       return kExitFailure;
     }
     device_config.path = sim->slave_path();
+    device_config.chip = sim_options.chip;
     char rate[32];
     std::snprintf(rate, sizeof rate, "%g", sim_options.rate_hz);
     log::info("simulated bridge on " + sim->slave_path() + " at " + rate + " Hz");

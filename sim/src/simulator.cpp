@@ -186,6 +186,9 @@ bool BridgeSimulator::streaming() const {
 void BridgeSimulator::command(const protocol::CommandFrame& frame, std::vector<std::uint8_t>& out) {
   State& s = *state_;
   SimOptions& o = s.options;
+  // A sketch printing text lines has no command protocol (only the binary firmware has): it
+  // reads nothing and answers nothing.
+  if (o.format != protocol::Format::binary) return;
   const std::uint8_t chip = protocol::chip_id(o.chip);
   std::uint8_t payload[MAGCAL_ACK_MAX_PAYLOAD] = {};
   std::size_t payload_size = 0;

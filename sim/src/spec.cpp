@@ -180,6 +180,12 @@ void validate(const SimOptions& o) {
   }
 }
 
+const ChipDefaults& chip_defaults(protocol::Chip chip) {
+  for (const ChipDefaults& row : kChipDefaults)
+    if (row.chip == chip) return row;
+  return kChipDefaults[0];
+}
+
 const std::vector<cli::Option<SimSettings>>& sim_option_table() {
   using S = SimSettings;
   using V = const std::string&;
@@ -197,15 +203,16 @@ const std::vector<cli::Option<SimSettings>>& sim_option_table() {
          if (!chip) fail("is not one of " + protocol::chip_names());
          s.options.chip = *chip;
        }},
-      {{"gain", "CODE", "1",
+      {{"gain", "CODE", "the chip's: hmc5883l 1, qmc5883l 0",
         "the chip's gain code, sent in binary frames (hmc5883l: CRB GN 0..7; qmc5883l: RNG 0..1)"},
        [](S& s, V v) {
          const std::uint64_t code = whole_number(v);
          if (code > 255) fail("is not a gain code 0..255");
-         s.options.gain_code = static_cast<std::uint8_t>(code);
+         s.gain_code = static_cast<std::uint8_t>(code);
        }},
-      {{"rate", "HZ", "75", "frames per second, 0 = as fast as possible"},
-       [](S& s, V v) { s.options.rate_hz = number(v); }},
+      {{"rate", "HZ", "the chip's: hmc5883l 75, qmc5883l 50",
+        "frames per second, 0 = as fast as possible (a rate the chip lacks only paces a test)"},
+       [](S& s, V v) { s.rate_hz = number(v); }},
       {{"count", "N", "until interrupted", "frames to emit"},
        [](S& s, V v) { s.options.count = whole_number(v); }},
       {{"seed", "N", "1", "random seed"}, [](S& s, V v) { s.options.seed = whole_number(v); }},
@@ -246,6 +253,9 @@ const std::vector<cli::Option<SimSettings>>& sim_option_table() {
 
 SimOptions finish(const SimSettings& settings) {
   SimOptions o = settings.options;
+  const ChipDefaults& defaults = chip_defaults(o.chip);
+  o.rate_hz = settings.rate_hz.value_or(defaults.rate_hz);
+  o.gain_code = settings.gain_code.value_or(defaults.gain_code);
   if (!settings.truth_path.empty()) o.truth = load_truth_file(settings.truth_path);
   if (settings.field_ut) o.truth.field_ut = *settings.field_ut;
   validate(o);

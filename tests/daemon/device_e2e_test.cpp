@@ -5,6 +5,7 @@
 #include <poll.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <filesystem>
 #include <fstream>
@@ -144,6 +145,55 @@ TEST(DeviceApi, Qmc5883lSelfTestIsNotSupported) {
             json::parse(R"([{"range": 0, "range_ga": 2.0}, {"range": 1, "range_ga": 8.0}])"));
 }
 
+// A simulated QMC5883L, chosen by the spec or by --chip: /status names one chip, and what
+// GET /device reports is among what it says the chip supports (the bridge's QMC defaults).
+TEST(DeviceApi, ASimulatedQmc5883lReportsOneChipAndARateItSupports) {
+  for (const std::vector<std::string>& args :
+       {std::vector<std::string>{"--device", "sim:chip=qmc5883l"},
+        std::vector<std::string>{"--device", "sim", "--chip", "qmc5883l"}}) {
+    SCOPED_TRACE(args[1] + (args.size() > 2 ? " " + args[3] : ""));
+    auto daemon = start_daemon(args);
+    ASSERT_TRUE(wait_until([&] { return bridge_known(*daemon); }, 20s));
+    const json status = daemon->status()["device"];
+    EXPECT_EQ(status["chip"], "qmc5883l") << status.dump();
+    EXPECT_EQ(status["bridge"]["chip"], "qmc5883l") << status.dump();
+    const auto reply = daemon->get("/device");
+    ASSERT_EQ(reply.status, 200) << reply.body;
+    const json device = reply.json();
+    EXPECT_EQ(device["chip"], "qmc5883l");
+    EXPECT_EQ(device["rate_hz"], 50);
+    EXPECT_EQ(device["range"], 0);
+    EXPECT_EQ(device["range_ga"], 2.0);
+    const json& rates = device["supported"]["rates_hz"];
+    EXPECT_TRUE(std::find(rates.begin(), rates.end(), device["rate_hz"]) != rates.end())
+        << device.dump();
+    bool range_listed = false;
+    for (const json& range : device["supported"]["ranges"])
+      range_listed |= range["range"] == device["range"];
+    EXPECT_TRUE(range_listed) << device.dump();
+  }
+}
+
+// A sketch printing ascii lines (the simulator in format ascii, magcald detecting it): the
+// connect-time identify goes unanswered, so /status shows no bridge, says why, and counts no
+// bad line, and /device gives the same reason in its 501.
+TEST(DeviceApi, AnAsciiDeviceHasNoBridgeInStatusAndNoBadLinesFromTheProbe) {
+  auto daemon = start_daemon({"--device", "sim:format=ascii,rate=160"});
+  ASSERT_TRUE(wait_until(
+      [&] {
+        const json s = daemon->status();
+        return s["device"]["format"] == "ascii" && s["counters"]["frames_ok"].get<int>() >= 50;
+      },
+      20s));
+  const json status = daemon->status();
+  EXPECT_EQ(status["counters"]["bad_lines"], 0) << status.dump();
+  EXPECT_TRUE(status["device"]["bridge"].is_null()) << status.dump();
+  ASSERT_TRUE(status["device"]["commands_unavailable"].is_string()) << status.dump();
+  const auto reply = daemon->get("/device");
+  EXPECT_EQ(reply.status, 501) << reply.body;
+  EXPECT_EQ(reply.json()["error"]["message"], status["device"]["commands_unavailable"]);
+}
+
 // A bridge played by the test on a pty: it answers identify (and only that), so the self-test
 // times out into a 504; a text device has no commands at all (501).
 class PlayedBridge {
@@ -254,6 +304,7 @@ TEST(DeviceApi, ATextDeviceHasNoCommands) {
   const auto reply = daemon->post("/selftest");
   EXPECT_EQ(reply.status, 501) << reply.body;
   EXPECT_EQ(daemon->get("/device").status, 501);
+  EXPECT_EQ(daemon->status()["device"]["commands_unavailable"], reply.json()["error"]["message"]);
 }
 
 }  // namespace

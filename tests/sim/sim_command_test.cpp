@@ -30,6 +30,23 @@ protocol::Ack ask(BridgeSimulator& sim, Command command,
   return answers.at(0);
 }
 
+TEST(SimCommands, ATextFormatAnswersNothingAsASketchPrintingLinesDoes) {
+  for (protocol::Format format : {protocol::Format::ascii, protocol::Format::motioncal}) {
+    SCOPED_TRACE(protocol::to_string(format));
+    SimOptions o;
+    o.format = format;
+    BridgeSimulator sim(o);
+    const auto bytes = protocol::encode_command(1, Command::identify, {});
+    protocol::CommandParser parser;
+    std::vector<protocol::CommandFrame> frames;
+    parser.feed(bytes.data(), bytes.size(), frames);
+    ASSERT_EQ(frames.size(), 1u);
+    std::vector<std::uint8_t> out;
+    sim.command(frames[0], out);
+    EXPECT_TRUE(out.empty());
+  }
+}
+
 TEST(SimCommands, AnswerAsTheFirmwareDoes) {
   SimOptions o;
   o.rate_hz = 75;

@@ -336,7 +336,7 @@ TEST(SimOptionTable, EveryDefaultItShowsIsTheDefault) {
   // A row's "(default: ...)" is written by hand beside SimOptions' member default: given back
   // through its own setter, it must leave the options as they were. Rows whose default is a
   // description ("until interrupted", "the thesis's shape") are refused by the setter or by
-  // finish() (no such truth file).
+  // finish() (no such truth file); rate and gain name each chip's (kChipDefaults, below).
   const std::string defaults = describe(SimOptions{});
   int checked = 0;
   for (const auto& row : sim_option_table()) {
@@ -353,7 +353,26 @@ TEST(SimOptionTable, EveryDefaultItShowsIsTheDefault) {
     EXPECT_EQ(describe(given), defaults);
     ++checked;
   }
-  EXPECT_GE(checked, 11);  // format, chip, gain, rate, seed, noise, cap-axis, turn, 4 faults
+  EXPECT_GE(checked, 9);  // format, chip, seed, noise, cap-axis, turn, 4 faults
+}
+
+TEST(SimOptionTable, EachChipStartsAtARateAndRangeItHas) {
+  // The spec's chip alone sets the bridge's defaults for it, so identify never reports a rate
+  // or range the chip's own tables (command.h) lack; a given rate or gain still wins.
+  for (const ChipDefaults& row : kChipDefaults) {
+    const std::string chip = protocol::to_string(row.chip);
+    SCOPED_TRACE(chip);
+    const SimOptions o = parse_sim_spec("chip=" + chip);
+    EXPECT_EQ(o.rate_hz, row.rate_hz);
+    EXPECT_EQ(o.gain_code, row.gain_code);
+    const std::uint8_t id = protocol::chip_id(row.chip);
+    EXPECT_TRUE(magcal_rate_supported(id, static_cast<unsigned>(o.rate_hz)));
+    EXPECT_TRUE(magcal_gain_supported(id, o.gain_code));
+  }
+  EXPECT_EQ(parse_sim_spec("chip=qmc5883l").rate_hz, 50);
+  EXPECT_EQ(parse_sim_spec("rate=200,chip=qmc5883l,gain=1").rate_hz, 200);
+  EXPECT_EQ(parse_sim_spec("rate=200,chip=qmc5883l,gain=1").gain_code, 1);
+  EXPECT_EQ(parse_sim_spec("chip=qmc5883l,chip=hmc5883l").rate_hz, 75);
 }
 
 TEST(SimOptionTable, TheSpecTakesEveryRowOfTheTable) {

@@ -13,11 +13,14 @@
 namespace magcal::sim {
 
 // What the rows set. The truth file is read by finish(), after every row, so `field` wins over
-// the file's field whatever their order.
+// the file's field whatever their order; so are the chip's default rate and gain
+// (kChipDefaults), so `chip=qmc5883l` alone starts at the QMC5883L's rate and range.
 struct SimSettings {
   SimOptions options;
   std::string truth_path;
   std::optional<double> field_ut;
+  std::optional<double> rate_hz;
+  std::optional<std::uint8_t> gain_code;
 };
 
 const std::vector<cli::Option<SimSettings>>& sim_option_table();

@@ -71,6 +71,19 @@ struct SimOptions {
 
 inline constexpr int kStuckCounts = 17;
 
+// What the bridge firmware sets a chip to at power-up and on reset (firmware/hmc5883-bridge:
+// hmc5883l.h, qmc5883l.h), so a simulated chip starts at a rate and range it has.
+struct ChipDefaults {
+  protocol::Chip chip;
+  double rate_hz;
+  std::uint8_t gain_code;
+};
+inline constexpr ChipDefaults kChipDefaults[] = {
+    {protocol::Chip::hmc5883l, 75, 1},  // 75 Hz, CRB GN 1: +-1.3 Ga, the chip's default
+    {protocol::Chip::qmc5883l, 50, 0},  // 50 Hz ODR, CR1 RNG 0: +-2 G
+};
+const ChipDefaults& chip_defaults(protocol::Chip chip);
+
 // Parses "corrupt=P,garbage=P,drop=P,overflow=P" (any subset; magcal-sim --faults), through
 // the fault rows of sim_option_table (option_table.hpp). Throws std::invalid_argument on a bad
 // key or a probability outside [0, 1].
@@ -111,7 +124,8 @@ class BridgeSimulator {
   // Answers one command as the bridge firmware does (protocol/FORMAT.md), appending its ack or
   // NAK to `out`: set rate and set range change options().rate_hz and gain_code (a reading's
   // counts follow the gain: the field is the same, its sensitivity changes), stream pauses
-  // next_frame's callers (streaming()), reset restores the options it was made with.
+  // next_frame's callers (streaming()), reset restores the options it was made with. A text
+  // format (ascii, motioncal) answers nothing, as a sketch printing lines does.
   void command(const protocol::CommandFrame& frame, std::vector<std::uint8_t>& out);
   bool streaming() const;
 
