@@ -80,7 +80,7 @@ const std::vector<cli::Option<Options>>& option_table() {
          if (!chip) throw std::invalid_argument("expected one of " + protocol::chip_names());
          o.chip = *chip;
        }},
-      {{"units", "U", "ut",
+      {{"units", "U", "uT",
         "unit samples are stored and fitted in: uT, gauss, mG, or counts (binary frames are "
         "converted by their own gain)"},
        [](Options& o, const std::string& v) {

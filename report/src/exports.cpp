@@ -546,16 +546,21 @@ const char* to_string(Driver driver) {
 std::optional<Driver> parse_driver(const std::string& text) {
   for (const DriverFacts& row : driver_table())
     if (text == row.name) return row.driver;
-  if (text == "hmc5883") return Driver::hmc5883l;
-  if (text == "qmc5883") return Driver::qmc5883l;
   return std::nullopt;
+}
+
+std::string driver_names() {
+  std::string names;
+  for (const DriverFacts& row : driver_table())
+    names += (names.empty() ? "" : ", ") + std::string(row.name);
+  return names;
 }
 
 bool set_export_option(ExportOptions& options, const std::string& name, const std::string& value) {
   if (name == "driver") {
     const auto driver = parse_driver(value);
     if (!driver)
-      throw std::invalid_argument("driver '" + value + "' is not one of hmc5883l, qmc5883l");
+      throw std::invalid_argument("driver '" + value + "' is not one of " + driver_names());
     options.driver = driver;
   } else if (name == "external") {
     if (value != "true" && value != "false" && value != "1" && value != "0")

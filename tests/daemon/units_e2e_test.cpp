@@ -101,6 +101,11 @@ TEST(DaemonUnits, AutopilotExportsTakeTheirFrameFromTheQuery) {
   EXPECT_NE(c.body.find("Units: mag_b and m in uT"), std::string::npos) << c.body;
   EXPECT_EQ(daemon->get("/result?format=ardupilot&orient=99").status, 400);
   EXPECT_EQ(daemon->get("/result?format=ardupilot&driver=ak8963").status, 400);
+  // The 400 names every driver the export takes (report's driver table).
+  const auto foo = daemon->get("/result?format=c&driver=foo");
+  EXPECT_EQ(foo.status, 400) << foo.body;
+  EXPECT_NE(foo.body.find("driver 'foo' is not one of hmc5883l, qmc5883l"), std::string::npos)
+      << foo.body;
   EXPECT_EQ(daemon->get("/result?format=ardupilot&external=maybe").status, 400);
 }
 

@@ -147,6 +147,19 @@ TEST(ExportOptions, QueryParametersAndCliOptionsAreParsedOneWay) {
   EXPECT_EQ(options.orient, 37);
   EXPECT_THROW(set_export_option(options, "driver", "ak8963"), std::invalid_argument);
   EXPECT_THROW(set_export_option(options, "external", "yes"), std::invalid_argument);
+  // The driver's names are its table's, no other: the refusal lists them, and the chip names
+  // without the trailing l are not drivers.
+  EXPECT_EQ(driver_names(),
+            std::string(to_string(Driver::hmc5883l)) + ", " + to_string(Driver::qmc5883l));
+  for (const char* unknown : {"foo", "hmc5883", "qmc5883"}) {
+    try {
+      set_export_option(options, "driver", unknown);
+      ADD_FAILURE() << "driver '" << unknown << "' accepted";
+    } catch (const std::invalid_argument& error) {
+      EXPECT_EQ(std::string(error.what()),
+                "driver '" + std::string(unknown) + "' is not one of " + driver_names());
+    }
+  }
   EXPECT_EQ(options.driver, Driver::qmc5883l);
 }
 

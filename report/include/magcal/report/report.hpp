@@ -64,7 +64,9 @@ const char* to_string(ExportFormat format);
 // The autopilot driver whose frame an export is written for (its axis change and gain).
 enum class Driver { hmc5883l, qmc5883l };
 const char* to_string(Driver driver);
-std::optional<Driver> parse_driver(const std::string& text);
+std::optional<Driver> parse_driver(const std::string& text);  // the table's names only
+// What parse_driver takes, as printed: "hmc5883l, qmc5883l".
+std::string driver_names();
 
 // Where and how the sensor sits, as the autopilot is told (README.md, "Exports").
 struct ExportOptions {
