@@ -8,7 +8,9 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <map>
 #include <sstream>
+#include <string_view>
 #include <vector>
 
 namespace magcal::daemon {
@@ -179,14 +181,21 @@ void apply(Options& options, const std::string& key, const std::string& value,
 void apply_config_file(const std::string& path, Options& options) {
   // Read whole and bounded first: a FIFO, a device or a directory named by --config must stop
   // start-up (or a reload) with a reason, never block it or read as an empty file.
-  std::istringstream in;
+  std::string text;
   try {
-    in.str(input::read_small_file(path, input::kMaxConfigFileBytes).text);
+    text = input::read_small_file(path, input::kMaxConfigFileBytes).text;
   } catch (const input::SmallFileError& error) {
     throw OptionsError(std::string("config file: ") + error.what());
   }
+  // Editors on Windows start a UTF-8 file with a byte order mark; it is not part of a key.
+  constexpr std::string_view kUtf8Bom = "\xEF\xBB\xBF";
+  if (std::string_view(text).substr(0, kUtf8Bom.size()) == kUtf8Bom) text.erase(0, kUtf8Bom.size());
+  std::istringstream in(text);
   std::string line;
   bool in_acceptance = false;  // after an [acceptance] line
+  // Where each key was set ("[acceptance]" keys apart): a second setting is refused, since
+  // which one was meant cannot be known.
+  std::map<std::string, int> set_on_line;
   for (int number = 1; std::getline(in, line); ++number) {
     const std::string where = path + ":" + std::to_string(number) + ": ";
     const auto hash = line.find('#');
@@ -204,6 +213,10 @@ void apply_config_file(const std::string& path, Options& options) {
     const std::string key = trim(content.substr(0, equals));
     const std::string value = trim(content.substr(equals + 1));
     if (key == "config") throw OptionsError(where + "'config' cannot be set in a config file");
+    const std::string qualified = in_acceptance ? "[acceptance] " + key : key;
+    if (const auto [first, fresh] = set_on_line.emplace(qualified, number); !fresh)
+      throw OptionsError(where + "key '" + qualified + "' is set twice, on lines " +
+                         std::to_string(first->second) + " and " + std::to_string(number));
     if (in_acceptance) {
       try {
         report::set_acceptance_limit(options.acceptance, key, value);

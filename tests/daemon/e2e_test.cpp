@@ -216,6 +216,34 @@ TEST(Daemon, ConfigFileErrorsAreNamedAndFlagsOverrideTheFile) {
   EXPECT_TRUE(wait_until([&] { return good.status()["device"]["stale"] == true; }, 3s));
 }
 
+TEST(Daemon, AConfigKeySetTwiceStopsStartUpAndALeadingByteOrderMarkDoesNot) {
+  TempDir dir("magcald-conf");
+  const fs::path conf = dir.path() / "magcald.conf";
+  std::ofstream(conf) << "stale-after = 0.3\nbaud = 9600\nstale-after = 5\n";
+  DaemonConfig config;
+  config.args = {"--config", conf.string()};
+  DaemonProcess twice(config);
+  twice.start();
+  const auto status = twice.wait_exit(5s);
+  ASSERT_TRUE(status);
+  EXPECT_EQ(exit_code(*status), 2);
+  EXPECT_NE(
+      twice.log_text().find(conf.string() + ":3: key 'stale-after' is set twice, on lines 1 and 3"),
+      std::string::npos)
+      << twice.log_text();
+
+  // As a Windows editor saves it: the mark, then the first key, which takes effect.
+  PtyPair pty;
+  std::ofstream(conf) << "\xEF\xBB\xBF"
+                         "device = "
+                      << pty.slave_path() << "\n";
+  DaemonConfig bom_config;
+  bom_config.args = {"--config", conf.string()};
+  DaemonProcess bom(bom_config);
+  start_healthy(bom);
+  EXPECT_EQ(bom.status()["device"]["path"], pty.slave_path());
+}
+
 TEST(Daemon, TellsSystemdReadyStatusAndWatchdog) {
   TempDir dir("magcald-notify");
   const fs::path socket_path = dir.path() / "notify.sock";

@@ -98,6 +98,42 @@ TEST(Options, ConfigFileAppliesAndFlagsOverride) {
   EXPECT_EQ(o.listen_host, "0.0.0.0");
 }
 
+TEST(Options, ConfigFileMayStartWithAUtf8ByteOrderMark) {
+  const TempDir dir("magcald-unit");
+  const fs::path file = dir.path / "bom.conf";
+  write_text(file,
+             "\xEF\xBB\xBF"
+             "baud = 9600\nchip = qmc5883l\n");
+  const Options o = parse_options({"--config", file.string()});
+  EXPECT_EQ(o.baud, 9600);  // the first key, right after the mark
+  EXPECT_EQ(o.chip, magcal::protocol::Chip::qmc5883l);
+  // Only a leading mark: one inside a line is still part of it.
+  write_text(file,
+             "baud = 9600\n\xEF\xBB\xBF"
+             "chip = qmc5883l\n");
+  EXPECT_THROW(parse_options({"--config", file.string()}), OptionsError);
+}
+
+TEST(Options, ConfigFileKeySetTwiceIsRefusedWithBothLines) {
+  const TempDir dir("magcald-unit");
+  const fs::path file = dir.path / "twice.conf";
+  auto message = [&](const std::string& text) {
+    write_text(file, text);
+    try {
+      parse_options({"--config", file.string()});
+    } catch (const OptionsError& error) {
+      return std::string(error.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_EQ(message("baud = 9600\n# comment\nchip = qmc5883l\nbaud = 230400\n"),
+            file.string() + ":4: key 'baud' is set twice, on lines 1 and 4");
+  EXPECT_EQ(message("[acceptance]\ncenter_max = 0.05\ncenter_max = 0.1\n"),
+            file.string() + ":3: key '[acceptance] center_max' is set twice, on lines 2 and 3");
+  // A key and an acceptance limit of another name are not the same key.
+  EXPECT_EQ(message("baud = 9600\n[acceptance]\ncenter_max = 0.05\n"), "no error");
+}
+
 TEST(Options, ConfigFileErrorsNameFileAndLine) {
   const TempDir dir("magcald-unit");
   const fs::path file = dir.path / "bad.conf";
