@@ -51,6 +51,18 @@ constexpr double kMadToSigma = 1.4826;
 // few percent of gross outliers cannot drag the starting point.
 constexpr double kFirstPassKeep = 0.75;
 constexpr int kMaxOutlierIterations = 10;
+// Robust start: one gross sample (1e10, or a line far off the sphere) would dominate the mean,
+// the RMS scale and the quartic moments of the first fit, before any round could drop it. So
+// the start leaves out samples beyond kBulkRadii robust radii from a robust centre: the
+// coordinate-wise median, the radius the 75 % quantile of the distances from it (a quantile
+// range, as the MAD: Rousseeuw & Croux, "Alternatives to the median absolute deviation", JASA
+// 88, 1993), both of at most kBulkSubsample samples spread evenly over the input (the centre
+// need only lie in the bulk). A sphere's or a cap's samples lie within ~2-3 such radii of it,
+// an axis ratio of 3 within ~4, so clean data lose nothing. The rounds judge every sample
+// against the fit again, so a sample left out here comes back when it lies on the ellipsoid.
+constexpr std::size_t kBulkSubsample = 4096;
+constexpr double kBulkQuantile = 0.75;
+constexpr double kBulkRadii = 10.0;
 
 // Delete-a-group jackknife replicates (fewer when there are fewer samples: delete-one).
 constexpr std::size_t kJackknifeGroups = 32;
@@ -258,20 +270,101 @@ std::optional<std::size_t> first_non_finite(const SamplePasses& samples) {
   return first;
 }
 
-// The scaling of samples whose sum_of is `sum`.
-Scaling scaling_of(const SamplePasses& samples, const Eigen::Vector3d& total) {
+// The samples the fit starts from: all, or those near the bulk (kBulkRadii), with their count
+// and sum.
+struct Kept {
+  detail::Inliers kept = detail::Inliers::all();
+  bool trimmed = false;
+  std::size_t count = 0;
+  Eigen::Vector3d total = Eigen::Vector3d::Zero();
+};
+
+// The robust centre and kBulkRadii robust radii of finite samples (see kBulkRadii), nullopt
+// when at least a quarter of the subsample is one point (no radius to judge by). The
+// subsample's indices depend on the count only, so samples read again give the same figures.
+std::optional<std::pair<Eigen::Vector3d, double>> bulk_of(const SamplePasses& samples) {
+  const std::size_t n = samples.size();
+  const std::size_t stride = (n + kBulkSubsample - 1) / kBulkSubsample;
+  std::vector<Eigen::Vector3d> picked;
+  picked.reserve(n / stride + 1);
+  if (const auto* held = samples.in_memory()) {
+    for (std::size_t i = 0; i < n; i += stride) picked.push_back((*held)[i]);
+  } else {
+    std::size_t next = 0;
+    for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+      if (i != next) return;
+      picked.push_back(m);
+      next += stride;
+    });
+  }
+  std::vector<double> work(picked.size());
+  const auto select = [&work](std::size_t k) {
+    std::nth_element(work.begin(), work.begin() + static_cast<std::ptrdiff_t>(k), work.end());
+    return work[k];
+  };
+  Eigen::Vector3d centre;
+  for (int c = 0; c < 3; ++c) {
+    for (std::size_t j = 0; j < picked.size(); ++j) work[j] = picked[j](c);
+    centre(c) = select((work.size() - 1) / 2);
+  }
+  for (std::size_t j = 0; j < picked.size(); ++j) work[j] = (picked[j] - centre).squaredNorm();
+  const double radius = std::sqrt(
+      select(static_cast<std::size_t>(kBulkQuantile * static_cast<double>(work.size() - 1))));
+  if (!(radius > 0)) return std::nullopt;
+  return std::pair{centre, kBulkRadii * radius};
+}
+
+// The samples `kept` holds: their mean and their RMS distance from it.
+Scaling scaling_of(const SamplePasses& samples, const Kept& kept) {
+  Scaling s;
+  s.center = kept.total;
+  s.center /= static_cast<double>(kept.count);
+  double sum = 0;
+  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+    if (kept.kept.contains(i, m)) sum += (m - s.center).squaredNorm();
+  });
+  s.scale = std::sqrt(sum / static_cast<double>(kept.count));
+  return s;
+}
+
+// The samples the fit starts from and their scaling, of finite samples whose sum_of is
+// `total`: all of them unless `trim` and some lie far from the bulk. The scaling's pass over
+// all samples also counts those, so clean samples take no pass more than before the trim.
+std::pair<Kept, Scaling> start_of(const SamplePasses& samples, const Eigen::Vector3d& total,
+                                  bool trim) {
+  Kept all;
+  all.count = samples.size();
+  all.total = total;
+  const auto bulk = trim ? bulk_of(samples) : std::nullopt;
   Scaling s;
   s.center = total;
   s.center /= static_cast<double>(samples.size());
   double sum = 0;
-  for_each_sample(
-      samples, [&](std::size_t, const Eigen::Vector3d& m) { sum += (m - s.center).squaredNorm(); });
-  s.scale = std::sqrt(sum / static_cast<double>(samples.size()));
-  return s;
-}
-
-Scaling initial_scaling(const SamplePasses& samples) {
-  return scaling_of(samples, sum_of(samples));
+  std::size_t outside = 0;
+  if (bulk) {
+    const double limit = bulk->second * bulk->second;
+    for_each_sample(samples, [&](std::size_t, const Eigen::Vector3d& m) {
+      sum += (m - s.center).squaredNorm();
+      if (!((m - bulk->first).squaredNorm() <= limit)) ++outside;
+    });
+  } else {
+    for_each_sample(samples, [&](std::size_t, const Eigen::Vector3d& m) {
+      sum += (m - s.center).squaredNorm();
+    });
+  }
+  if (outside == 0) {
+    s.scale = std::sqrt(sum / static_cast<double>(samples.size()));
+    return {all, s};
+  }
+  Kept near;
+  near.kept = detail::Inliers::near(bulk->first, bulk->second);
+  near.trimmed = true;
+  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+    if (!near.kept.contains(i, m)) return;
+    ++near.count;
+    near.total += m;
+  });
+  return {near, scaling_of(samples, near)};
 }
 
 // The scaled coordinates and the per-group moment sums of all samples: where every model's
@@ -279,24 +372,37 @@ Scaling initial_scaling(const SamplePasses& samples) {
 // random (the groups are stretches of time): the same samples give the same fit.
 struct StartingMoments {
   Scaling scaling;
-  std::vector<MomentSums> groups;
+  std::vector<MomentSums> groups;  // of the kept samples
+  detail::Inliers kept = detail::Inliers::all();
+  bool trimmed = false;
+  std::size_t kept_count = 0;
 };
 
-// The starting moment sums of `samples` in the coordinates of `scaling` (each group's samples
-// added in their order), with the scatter matrix of those coordinates when `covariance` is not
-// null: the input check's last pass is the fit's first.
-StartingMoments starting_moments(const SamplePasses& samples, const Scaling& scaling,
-                                 Eigen::Matrix3d* covariance = nullptr) {
+// The starting moment sums of the kept samples in the coordinates of `scaling` (each group's
+// samples added in their order), with the scatter matrix of those coordinates when
+// `covariance` is not null: the input check's last pass is the fit's first.
+StartingMoments starting_moments(const SamplePasses& samples, const Kept& kept,
+                                 const Scaling& scaling, Eigen::Matrix3d* covariance = nullptr) {
   StartingMoments start;
   start.scaling = scaling;
+  start.kept = kept.kept;
+  start.trimmed = kept.trimmed;
+  start.kept_count = kept.count;
   const std::size_t n = samples.size();
   start.groups.resize(std::min(kJackknifeGroups, n));
   GroupWalk walk(n, start.groups.size());
-  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+  const auto add = [&](std::size_t i, const Eigen::Vector3d& m) {
     const Eigen::Vector3d x = (m - scaling.center) / scaling.scale;
     if (covariance != nullptr) *covariance += x * x.transpose();
     start.groups[walk.group_at(i)].add(x);
-  });
+  };
+  if (kept.trimmed) {
+    for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+      if (kept.kept.contains(i, m)) add(i, m);
+    });
+  } else {
+    for_each_sample(samples, add);  // the common case, as fast as before the trim
+  }
   return start;
 }
 
@@ -314,11 +420,16 @@ class OutlierRounds {
         held_(samples.in_memory()),
         scaling_(start.scaling),
         sums_(start.groups),
-        selected_count_(samples.size()),
-        residual_(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero()) {
+        selected_count_(start.kept_count),
+        residual_(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero()),
+        selection_(start.kept) {
     if (held_ != nullptr) {
       residuals_.emplace(held_->size());
       mask_.assign(held_->size(), true);
+      if (start.trimmed) {
+        for (std::size_t i = 0; i < held_->size(); ++i)
+          mask_[i] = start.kept.contains(i, (*held_)[i]);
+      }
       next_.assign(held_->size(), false);
     }
   }
@@ -437,8 +548,7 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
       out.refusal = first.refusal;
       return out;
     }
-    out.fit =
-        RobustFit{*first.ellipsoid, start.groups, detail::Inliers::all(), samples.size(), scaling};
+    out.fit = RobustFit{*first.ellipsoid, start.groups, start.kept, start.kept_count, scaling};
     return out;
   }
   std::optional<InputEllipsoid> current = first.ellipsoid;
@@ -793,15 +903,16 @@ bool in_range(const Scaling& s) {
          s.center.cwiseAbs().maxCoeff() <= kLargestMagnitude;
 }
 
-// Why finite samples have no usable scale: all the same point, or magnitudes the fit cannot
-// take, which other units bring into range.
-FitRefusal out_of_range(const SamplePasses& samples) {
-  Eigen::Vector3d first = Eigen::Vector3d::Zero();
+// Why the finite samples `kept` holds have no usable scale: all the same point, or magnitudes
+// the fit cannot take, which other units bring into range.
+FitRefusal out_of_range(const SamplePasses& samples, const detail::Inliers& kept) {
+  std::optional<Eigen::Vector3d> first;
   bool all_same = true;
   double largest = 0;
   for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
-    if (i == 0) first = m;
-    all_same = all_same && m == first;
+    if (!kept.contains(i, m)) return;
+    if (!first) first = m;
+    all_same = all_same && m == *first;
     largest = std::max(largest, m.cwiseAbs().maxCoeff());
   });
   if (all_same) return {RefusalCode::degenerate_geometry, "all samples are the same point"};
@@ -837,8 +948,9 @@ std::string flat_axes_note(const Eigen::Matrix3d& covariance, double widest) {
 }
 
 // check_input, also handing out the scaling and the starting moments it computed along the
-// way (its passes over the samples are the fit's first three) when `start` is not null.
-std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model model,
+// way (its passes over the samples are the fit's first ones) when `start` is not null. With
+// `trim` the checks after the NaN/Inf one see the samples the fit starts from (kBulkRadii).
+std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model model, bool trim,
                                              StartingMoments* start) {
   const std::size_t needed = min_samples(model);
   if (samples.size() < needed) {
@@ -853,24 +965,28 @@ std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model 
                                                            " is not a finite number (NaN or Inf)"};
     }
   }
-  const Scaling s = scaling_of(samples, total);
-  if (!in_range(s)) return out_of_range(samples);
+  const auto [kept, s] = start_of(samples, total, trim);
+  if (!in_range(s)) return out_of_range(samples, kept.kept);
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
-  StartingMoments moments = starting_moments(samples, s, &covariance);
-  if (!covariance.allFinite()) return out_of_range(samples);
+  StartingMoments moments = starting_moments(samples, kept, s, &covariance);
+  if (!covariance.allFinite()) return out_of_range(samples, kept.kept);
   if (start != nullptr) *start = std::move(moments);
+  const std::string all =
+      kept.trimmed
+          ? "all samples but " + std::to_string(samples.size() - kept.count) + " far from the rest"
+          : "all samples";
   const Eigen::Vector3d spread = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(covariance)
                                      .eigenvalues()
                                      .cwiseMax(0.0)
                                      .cwiseSqrt();
   if (spread(1) < kDegenerateSpreadRatio * spread(2)) {
     return FitRefusal{RefusalCode::degenerate_geometry,
-                      "all samples lie on a line" + flat_axes_note(covariance, spread(2)) +
+                      all + " lie on a line" + flat_axes_note(covariance, spread(2)) +
                           ": turn the sensor through many orientations"};
   }
   if (spread(0) < kDegenerateSpreadRatio * spread(2)) {
     return FitRefusal{RefusalCode::degenerate_geometry,
-                      "all samples lie in a plane" + flat_axes_note(covariance, spread(2)) +
+                      all + " lie in a plane" + flat_axes_note(covariance, spread(2)) +
                           ": turn the sensor about more than one axis"};
   }
   return std::nullopt;
@@ -879,16 +995,17 @@ std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model 
 }  // namespace
 
 std::optional<FitRefusal> detail::check_input(const std::vector<Eigen::Vector3d>& samples,
-                                              Model model) {
-  return check_input_scaled(SampleVector(samples), model, nullptr);
+                                              Model model, bool trim) {
+  return check_input_scaled(SampleVector(samples), model, trim, nullptr);
 }
 
 std::optional<detail::ModelFit> detail::fit_single_model(const std::vector<Eigen::Vector3d>& held,
                                                          Model model, const FitOptions& options,
                                                          FitRefusal& refusal) {
   const SampleVector samples(held);
+  const auto [kept, scaling] = start_of(samples, sum_of(samples), options.reject_outliers);
   CandidateOutcome fitted =
-      fit_model(samples, model, options, starting_moments(samples, initial_scaling(samples)));
+      fit_model(samples, model, options, starting_moments(samples, kept, scaling));
   if (!fitted.candidate) refusal = fitted.refusal;
   return std::move(fitted.candidate);
 }
@@ -918,7 +1035,7 @@ FitOutcome fit_calibration(const SamplePasses& samples, const FitOptions& option
     return outcome;
   }
   StartingMoments start;
-  if (auto refusal = check_input_scaled(samples, options.model, &start)) {
+  if (auto refusal = check_input_scaled(samples, options.model, options.reject_outliers, &start)) {
     outcome.refusal = std::move(refusal);
     return outcome;
   }

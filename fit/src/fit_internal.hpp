@@ -44,8 +44,10 @@ std::optional<Eigen::Matrix3d> k_from_a(const Eigen::Matrix3d& A, Form form, dou
 VerdictFacts facts_of(const FitResult& r, double planarity, int replicate_failures,
                       FitOptions::Units units);
 
-// The input checks of fit_calibration: too few samples, NaN/Inf, a line or a plane.
-std::optional<FitRefusal> check_input(const std::vector<Eigen::Vector3d>& samples, Model model);
+// The input checks of fit_calibration: too few samples, NaN/Inf, a line or a plane; with
+// `trim`, the last ones over the samples the robust start keeps (fit/README.md, "Outliers").
+std::optional<FitRefusal> check_input(const std::vector<Eigen::Vector3d>& samples, Model model,
+                                      bool trim);
 
 // Nested-model test: the largest distance, in the reference's jackknife stddevs, between a
 // simpler model's b, K and field_radius and the reference's.

@@ -101,7 +101,7 @@ FitOutcome fit_with_prior(const std::vector<Eigen::Vector3d>& samples, const Pri
     outcome.refusal = std::move(refusal);
     return outcome;
   }
-  if (auto refusal = detail::check_input(samples, Model::offset)) {
+  if (auto refusal = detail::check_input(samples, Model::offset, options.reject_outliers)) {
     outcome.refusal = std::move(refusal);
     return outcome;
   }

@@ -27,4 +27,12 @@ Inliers Inliers::within(const ResidualOf& residual, double limit) {
   return inliers;
 }
 
+Inliers Inliers::near(const Eigen::Vector3d& centre, double radius) {
+  Inliers inliers;
+  inliers.kind_ = Kind::near;
+  inliers.centre_ = centre;
+  inliers.limit_ = radius * radius;
+  return inliers;
+}
+
 }  // namespace magcal::fit::detail

@@ -47,6 +47,8 @@ class Inliers {
   static Inliers of_mask(std::vector<bool> mask);
   // The samples m with residual(m) <= limit.
   static Inliers within(const ResidualOf& residual, double limit);
+  // The samples m with |m - centre| <= radius (the robust start's pre-trim).
+  static Inliers near(const Eigen::Vector3d& centre, double radius);
 
   bool contains(std::size_t i, const Eigen::Vector3d& m) const {
     switch (kind_) {
@@ -56,6 +58,8 @@ class Inliers {
         return mask_[i];
       case Kind::within:
         return residual_(m) <= limit_;
+      case Kind::near:
+        return (m - centre_).squaredNorm() <= limit_;
     }
     return false;
   }
@@ -64,13 +68,14 @@ class Inliers {
   const std::vector<bool>& mask() const { return mask_; }
 
  private:
-  enum class Kind { all, mask, within };
+  enum class Kind { all, mask, within, near };
   Inliers() : residual_(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero()) {}
 
   Kind kind_ = Kind::all;
   std::vector<bool> mask_;
   ResidualOf residual_;
-  double limit_ = 0;
+  Eigen::Vector3d centre_ = Eigen::Vector3d::Zero();
+  double limit_ = 0;  // within: the residual's; near: the squared radius
 };
 
 }  // namespace magcal::fit::detail

@@ -8,7 +8,8 @@ add_executable(fit_test
   fit_refusal_test.cpp
   fit_captures_test.cpp
   fit_passes_test.cpp
-  fit_prior_test.cpp)
+  fit_prior_test.cpp
+  fit_gross_outliers_test.cpp)
 target_link_libraries(fit_test PRIVATE magcal_fit GTest::gtest_main magcal_warnings)
 target_compile_definitions(fit_test PRIVATE MAGCAL_TESTDATA_DIR="${MAGCAL_TESTDATA_DIR}")
 gtest_discover_tests(fit_test DISCOVERY_TIMEOUT 60)

@@ -139,6 +139,12 @@ std::vector<Case> cases() {
   auto counts = generate_samples(truth, 20000, 2.0, 9);
   for (auto& m : counts) m = m.array().round().matrix();
   out.push_back({"integer counts", counts});
+  // Gross samples the robust start sets aside: a 1e10 line, lines far off the ellipsoid.
+  auto gross = generate_samples(truth, 5000, 2.0, 13);
+  gross.insert(gross.begin() + 1234, Eigen::Vector3d(1e10, 1e10, 1e10));
+  gross.insert(gross.begin() + 17, Eigen::Vector3d(3000, 64, 1));
+  gross.emplace_back(-4000, 64, 1);
+  out.push_back({"gross lines", gross});
   // Refusals: a plane, a NaN.
   auto flat = generate_samples(truth, 500, 1.0, 4);
   for (auto& m : flat) m.z() = 5;
