@@ -56,11 +56,13 @@ constexpr int kMaxOutlierIterations = 10;
 // the start leaves out samples beyond kBulkRadii robust radii from a robust centre: the
 // coordinate-wise median, the radius the 75 % quantile of the distances from it (a quantile
 // range, as the MAD: Rousseeuw & Croux, "Alternatives to the median absolute deviation", JASA
-// 88, 1993), both of at most kBulkSubsample samples spread evenly over the input (the centre
-// need only lie in the bulk). A sphere's or a cap's samples lie within ~2-3 such radii of it,
-// an axis ratio of 3 within ~4, so clean data lose nothing. The rounds judge every sample
-// against the fit again, so a sample left out here comes back when it lies on the ellipsoid.
-constexpr std::size_t kBulkSubsample = 4096;
+// 88, 1993), both of at most kBulkSubsample samples spread evenly over the input: the centre
+// need only lie in the bulk, and 1024 keep the start's cost within 1 % of the fit at 1e5.
+// Measured, the farthest sample lies within 1.5 such radii on both public captures, spheres,
+// 30-60 degree caps and ellipsoids of axis ratio up to 10, and within 3.0 with 2 % of samples
+// moved by 0.3-1.5 field radii: clean data lose nothing. The rounds judge every sample against
+// the fit again, so a sample left out here comes back when it lies on the ellipsoid.
+constexpr std::size_t kBulkSubsample = 1024;
 constexpr double kBulkQuantile = 0.75;
 constexpr double kBulkRadii = 10.0;
 
@@ -253,11 +255,42 @@ MomentSums total_of(const std::vector<MomentSums>& groups) {
   return total;
 }
 
+// The samples the robust start looks at: at most kBulkSubsample, evenly spaced in input order,
+// their indices depending on the count only. Samples in memory are picked where they lie;
+// samples read again are picked in the sum's pass (no pass more).
+class Subsample {
+ public:
+  explicit Subsample(std::size_t count) : stride_((count + kBulkSubsample - 1) / kBulkSubsample) {}
+  void see(std::size_t i, const Eigen::Vector3d& m) {
+    if (i != next_) return;
+    picked_.push_back(m);
+    next_ += stride_;
+  }
+  const std::vector<Eigen::Vector3d>& of(const SamplePasses& samples) {
+    if (const auto* held = samples.in_memory(); held != nullptr && picked_.empty()) {
+      for (std::size_t i = 0; i < held->size(); i += stride_) picked_.push_back((*held)[i]);
+    }
+    return picked_;
+  }
+
+ private:
+  std::size_t stride_;
+  std::size_t next_ = 0;
+  std::vector<Eigen::Vector3d> picked_;
+};
+
 // The sum of the samples: the mean's pass, which also shows whether any sample is NaN or Inf
-// (either makes the sum so).
-Eigen::Vector3d sum_of(const SamplePasses& samples) {
+// (either makes the sum so). Picks `subsample` from samples read again.
+Eigen::Vector3d sum_of(const SamplePasses& samples, Subsample* subsample = nullptr) {
   Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-  for_each_sample(samples, [&sum](std::size_t, const Eigen::Vector3d& m) { sum += m; });
+  if (subsample != nullptr && samples.in_memory() == nullptr) {
+    for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+      sum += m;
+      subsample->see(i, m);
+    });
+  } else {
+    for_each_sample(samples, [&sum](std::size_t, const Eigen::Vector3d& m) { sum += m; });
+  }
   return sum;
 }
 
@@ -282,21 +315,10 @@ struct Kept {
 // The robust centre and kBulkRadii robust radii of finite samples (see kBulkRadii), nullopt
 // when at least a quarter of the subsample is one point (no radius to judge by). The
 // subsample's indices depend on the count only, so samples read again give the same figures.
-std::optional<std::pair<Eigen::Vector3d, double>> bulk_of(const SamplePasses& samples) {
-  const std::size_t n = samples.size();
-  const std::size_t stride = (n + kBulkSubsample - 1) / kBulkSubsample;
-  std::vector<Eigen::Vector3d> picked;
-  picked.reserve(n / stride + 1);
-  if (const auto* held = samples.in_memory()) {
-    for (std::size_t i = 0; i < n; i += stride) picked.push_back((*held)[i]);
-  } else {
-    std::size_t next = 0;
-    for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
-      if (i != next) return;
-      picked.push_back(m);
-      next += stride;
-    });
-  }
+std::optional<std::pair<Eigen::Vector3d, double>> bulk_of(const SamplePasses& samples,
+                                                          Subsample& subsample) {
+  const std::vector<Eigen::Vector3d>& picked = subsample.of(samples);
+  if (picked.empty()) return std::nullopt;
   std::vector<double> work(picked.size());
   const auto select = [&work](std::size_t k) {
     std::nth_element(work.begin(), work.begin() + static_cast<std::ptrdiff_t>(k), work.end());
@@ -328,14 +350,15 @@ Scaling scaling_of(const SamplePasses& samples, const Kept& kept) {
 }
 
 // The samples the fit starts from and their scaling, of finite samples whose sum_of is
-// `total`: all of them unless `trim` and some lie far from the bulk. The scaling's pass over
-// all samples also counts those, so clean samples take no pass more than before the trim.
+// `total`: all of them unless a `subsample` is given (outlier rejection) and some lie far from
+// the bulk. The scaling's pass over all samples also counts those, so clean samples take no
+// pass more than before the trim.
 std::pair<Kept, Scaling> start_of(const SamplePasses& samples, const Eigen::Vector3d& total,
-                                  bool trim) {
+                                  Subsample* subsample) {
   Kept all;
   all.count = samples.size();
   all.total = total;
-  const auto bulk = trim ? bulk_of(samples) : std::nullopt;
+  const auto bulk = subsample != nullptr ? bulk_of(samples, *subsample) : std::nullopt;
   Scaling s;
   s.center = total;
   s.center /= static_cast<double>(samples.size());
@@ -958,14 +981,16 @@ std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model 
                       "got " + std::to_string(samples.size()) + " samples; the " +
                           to_string(model) + " model needs at least " + std::to_string(needed)};
   }
-  const Eigen::Vector3d total = sum_of(samples);
+  Subsample subsample(samples.size());
+  Subsample* const picking = trim ? &subsample : nullptr;
+  const Eigen::Vector3d total = sum_of(samples, picking);
   if (!total.allFinite()) {
     if (const auto i = first_non_finite(samples)) {
       return FitRefusal{RefusalCode::non_finite_input, "sample " + std::to_string(*i + 1) +
                                                            " is not a finite number (NaN or Inf)"};
     }
   }
-  const auto [kept, s] = start_of(samples, total, trim);
+  const auto [kept, s] = start_of(samples, total, picking);
   if (!in_range(s)) return out_of_range(samples, kept.kept);
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
   StartingMoments moments = starting_moments(samples, kept, s, &covariance);
@@ -1003,7 +1028,9 @@ std::optional<detail::ModelFit> detail::fit_single_model(const std::vector<Eigen
                                                          Model model, const FitOptions& options,
                                                          FitRefusal& refusal) {
   const SampleVector samples(held);
-  const auto [kept, scaling] = start_of(samples, sum_of(samples), options.reject_outliers);
+  Subsample subsample(samples.size());
+  Subsample* const picking = options.reject_outliers ? &subsample : nullptr;
+  const auto [kept, scaling] = start_of(samples, sum_of(samples, picking), picking);
   CandidateOutcome fitted =
       fit_model(samples, model, options, starting_moments(samples, kept, scaling));
   if (!fitted.candidate) refusal = fitted.refusal;
