@@ -2,6 +2,7 @@
 // reported standard deviations over many noisy data sets.
 #include <algorithm>
 #include <cstdio>
+#include <random>
 
 #include <gtest/gtest.h>
 
@@ -38,6 +39,7 @@ struct Scenario {
   double sigma;
   DirectionSpec directions;
   double outlier_share = 0;
+  int gross = 0;  // gross samples inserted: a 1e10 line, the rest 10 field radii off
 };
 
 struct Errors {
@@ -52,6 +54,17 @@ Errors measure(const Scenario& s) {
                                     1000 + static_cast<std::uint64_t>(seed), s.directions);
     if (s.outlier_share > 0) {
       testing::add_outliers(samples, s.outlier_share, radius, static_cast<std::uint64_t>(seed));
+    }
+    std::mt19937_64 rng(static_cast<std::uint64_t>(seed) + 77);
+    std::normal_distribution<double> normal(0.0, 1.0);
+    for (int k = 0; k < s.gross; ++k) {
+      const Eigen::Vector3d gross =
+          k == 0 ? Eigen::Vector3d::Constant(1e10)
+                 : Eigen::Vector3d(s.truth.b +
+                                   10 * radius * testing::draw_vector(normal, rng).normalized());
+      const auto at = static_cast<std::ptrdiff_t>(samples.size() * static_cast<std::size_t>(k + 1) /
+                                                  static_cast<std::size_t>(s.gross + 1));
+      samples.insert(samples.begin() + at, gross);
     }
     FitOptions options;
     options.model = Model::full;
@@ -136,6 +149,17 @@ TEST(Accuracy, TwoPercentOutliers) {
   EXPECT_GT(sphere.baseline_db, 10 * sphere.ours_db);
   const Errors cap =
       measure({"60 deg cap, sigma 1, 2 % outliers", Truth{}, 1.0, {60, {0, 0, 1}}, 0.02});
+  EXPECT_LE(cap.ours_db, kCapOffsetTarget);
+}
+
+// A few gross samples (a 1e10 line, lines 10 field radii off) are set aside by the robust
+// start: the targets of clean data hold.
+TEST(Accuracy, ThreeGrossSamples) {
+  const Errors sphere = measure({"full sphere, sigma 3, 3 gross samples", Truth{}, 3.0, {}, 0, 3});
+  EXPECT_LE(sphere.ours_dq, kSphereShapeTarget);
+  EXPECT_LE(sphere.ours_db, kSphereOffsetTarget);
+  const Errors cap =
+      measure({"60 deg cap, sigma 1, 3 gross samples", Truth{}, 1.0, {60, {0, 0, 1}}, 0, 3});
   EXPECT_LE(cap.ours_db, kCapOffsetTarget);
 }
 
