@@ -5,9 +5,9 @@ add_executable(input_test sample_file_test.cpp line_stream_test.cpp sample_scan_
   small_file_test.cpp)
 target_link_libraries(input_test
   PRIVATE magcal_input magcal_test_files GTest::gtest_main Threads::Threads magcal_warnings)
-gtest_discover_tests(input_test)
-# A permission is only refused to an unprivileged user (CI runs as root): the EACCES case again
-# as nobody. Not under qemu-user (arm64 stage).
+# A permission is only refused to an unprivileged user (CI runs as root): the EACCES case runs
+# only as nobody, in its own ctest below. Not under qemu-user (arm64 stage).
+gtest_discover_tests(input_test TEST_FILTER -SmallFile.AnUnreadableFileIsAnErrorWithItsErrno)
 if(NOT CMAKE_CROSSCOMPILING)
   find_program(SETPRIV setpriv REQUIRED)
   add_test(NAME input_small_file_unprivileged

@@ -77,7 +77,7 @@ TEST(SmallFile, TellsEachKindOfPathApart) {
 // EACCES (root reads a 0000 file), so this runs only when not root; the unprivileged ctest of
 // tests/faults covers the daemon's side of it as nobody.
 TEST(SmallFile, AnUnreadableFileIsAnErrorWithItsErrno) {
-  if (::geteuid() == 0) GTEST_SKIP() << "root reads a mode 0000 file";
+  ASSERT_NE(::geteuid(), 0U) << "root reads a mode 0000 file: ctest runs this as nobody";
   TempDir dir("magcal-small-file");
   const fs::path file = dir.path / "secret";
   write_text(file, "x");
