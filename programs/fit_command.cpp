@@ -18,6 +18,7 @@
 
 #include "accept_option.hpp"
 #include "commands.hpp"
+#include "export_option_rows.hpp"
 #include "file_samples.hpp"
 #include "input_error.hpp"
 #include "magcal/cli/option_table.hpp"
@@ -73,21 +74,15 @@ report::Units& units_of(FitCommandOptions& options) {
   return options.fit.units;
 }
 
-// --driver, --external and --orient: the daemon's query parameters of the same names, parsed by
-// the same function.
-void set_export(FitCommandOptions& options, const std::string& name, const std::string& text) {
-  try {
-    report::set_export_option(options.export_options, name, text);
-  } catch (const std::invalid_argument& error) {
-    throw cli::UsageError(std::string("--") + error.what());
-  }
+report::ExportOptions& export_of(FitCommandOptions& options) {
+  return options.export_options;
 }
 
 // Every option of `magcal fit`: the parser and --help both come from this table.
 const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
   using O = FitCommandOptions;
   using V = const std::string&;
-  // The rows up to --format, the shared --units pair, then the rest.
+  // The rows up to --format, the shared --units pair and export rows, then the rest.
   static const std::vector<cli::Option<O>> table = [] {
     std::vector<cli::Option<O>> rows = {
         {{"model", "M", "auto: the richest model the data supports",
@@ -133,15 +128,6 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
              throw std::invalid_argument("is not one of " + report::export_format_names());
            o.format = *format;
          }},
-        {{"driver", "D", "hmc5883l",
-          "ardupilot/px4: the autopilot driver whose frame to write for, hmc5883l or qmc5883l"},
-         [](O& o, V v) { set_export(o, "driver", v); }},
-        {{"external", "", "internal", "ardupilot/px4: the compass is external"},
-         [](O& o, V) { set_export(o, "external", "true"); }},
-        {{"orient", "N", "0",
-          "ardupilot/px4: ArduPilot Rotation value 0..37 (COMPASS_ORIENT / CAL_MAG0_ROT; "
-          "internal: the board's orientation)"},
-         [](O& o, V v) { set_export(o, "orient", v); }},
         {{"prior", "R.json", "",
           "keep K from an earlier full calibration (its result JSON) and fit only b and the field "
           "scale: a quick re-check from a small rotation; a prior the samples no longer fit is "
@@ -169,9 +155,13 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
     const std::vector<cli::Option<O>> units = units_option_rows<O, units_of>(
         "unit of the input: counts, uT, gauss or mG. Checks the fitted field against Earth's; "
         "the autopilot exports need uT, gauss or mG");
-    const auto at = std::find_if(rows.begin(), rows.end(),
-                                 [](const cli::Option<O>& row) { return row.name == "driver"; });
-    rows.insert(at, units.begin(), units.end());
+    const std::vector<cli::Option<O>> exports = export_option_rows<O, export_of>();
+    const auto named = [&rows](const char* name) {
+      return std::find_if(rows.begin(), rows.end(),
+                          [name](const cli::Option<O>& row) { return row.name == name; });
+    };
+    rows.insert(named("prior"), exports.begin(), exports.end());
+    rows.insert(named("driver"), units.begin(), units.end());
     return rows;
   }();
   return table;

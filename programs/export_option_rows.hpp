@@ -1,0 +1,57 @@
+// `--driver D`, `--external` and `--orient N` of `magcal fit` and `magcal run`: where and how
+// the compass sits, for the ardupilot and px4 exports. One set of rows, spliced into both option
+// tables; the values are checked by report::set_export_option, the function magcald's
+// `GET /result?format=` query parameters of the same names go through.
+#pragma once
+
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "magcal/cli/option_table.hpp"
+#include "magcal/report/report.hpp"
+
+namespace magcal::programs {
+
+// Stores one export option; a bad value is a usage error naming the option ("--driver 'foo' is
+// not one of ...").
+template <class Target, report::ExportOptions& (*export_of)(Target&)>
+void set_export(Target& o, const char* name, const std::string& value) {
+  try {
+    report::set_export_option(export_of(o), name, value);
+  } catch (const std::invalid_argument& error) {
+    throw cli::UsageError(std::string("--") + error.what());
+  }
+}
+
+// The three rows for a command whose options keep the export options where `export_of` finds
+// them.
+template <class Target, report::ExportOptions& (*export_of)(Target&)>
+std::vector<cli::Option<Target>> export_option_rows() {
+  using V = const std::string&;
+  constexpr auto set = set_export<Target, export_of>;
+  return {
+      {{"driver", "D", "hmc5883l",
+        "ardupilot/px4: the autopilot driver whose frame to write for, hmc5883l or qmc5883l"},
+       [](Target& o, V v) { set(o, "driver", v); }},
+      {{"external", "", "internal", "ardupilot/px4: the compass is external"},
+       [](Target& o, V) { set(o, "external", "true"); }},
+      {{"orient", "N", "0",
+        "ardupilot/px4: ArduPilot Rotation value 0..37 (COMPASS_ORIENT / CAL_MAG0_ROT; "
+        "internal: the board's orientation)"},
+       [](Target& o, V v) { set(o, "orient", v); }},
+  };
+}
+
+// The same options as magcald's query parameters ("&driver=..&external=..&orient=.."), to
+// append to a `?format=` query. The driver is left out when unset: the daemon then takes the
+// result's chip, as `magcal fit` does.
+inline std::string export_query(const report::ExportOptions& options) {
+  std::string query;
+  if (options.driver) query += std::string("&driver=") + report::to_string(*options.driver);
+  query += std::string("&external=") + (options.external ? "true" : "false");
+  query += "&orient=" + std::to_string(options.orient);
+  return query;
+}
+
+}  // namespace magcal::programs
