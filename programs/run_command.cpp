@@ -1,19 +1,23 @@
 // `magcal run --daemon URL [options]`: the rig client. Starts a session on magcald, shows its
 // progress, stops on the condition or the timeout, fits, optionally verifies on a second
-// rotation, writes an export, prints the result JSON.
-// Exit status: 0 pass, 3 fail (acceptance; with no limits set, a poor verdict), 1 could not fit
-// or verify, 2 error (or Ctrl-C, after the session was stopped). With --until-pass, a unit that
-// fails or cannot be fitted is turned again, up to --attempts times; the status is the last
-// attempt's.
+// rotation, prints the result JSON and, on a pass only, writes an export.
+// Exit status: 0 pass, 3 fail (acceptance; with no limits set, a poor verdict), 1 not completed
+// (a rotation ended by anything but its coverage target or --timeout), could not fit or verify,
+// or the export refused, 2 error (or Ctrl-C, after the session was stopped). With --until-pass,
+// a unit that fails or is not completed is turned again, up to --attempts times; the status is
+// the last attempt's.
+#include <fcntl.h>
 #include <signal.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <fstream>
+#include <cstring>
+#include <filesystem>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -24,6 +28,7 @@
 
 #include "commands.hpp"
 #include "daemon_client.hpp"
+#include "export_option_rows.hpp"
 #include "magcal/cli/daemon_rows.hpp"
 #include "magcal/cli/option_table.hpp"
 #include "magcal/report/report.hpp"
@@ -38,10 +43,17 @@ constexpr const char* kRunUsageLine = "usage: magcal run --daemon URL [options]"
 constexpr const char* kRunAbout =
     "Runs one unit on a rig: starts a session on magcald, shows progress, stops when coverage\n"
     "reaches --until-coverage (or at --timeout), fits, optionally verifies on a second\n"
-    "rotation, writes an export and prints the result JSON (the verification JSON with\n"
-    "--verify). Exit status: 0 pass, 3 fail (the result's acceptance; with no acceptance\n"
-    "limits set, the fit's verdict poor), 1 could not fit or verify, 2 error; Ctrl-C stops the\n"
-    "session and exits 2. With --until-pass the status is the last attempt's.\n";
+    "rotation and prints the result JSON (the verification JSON with --verify); on a pass, it\n"
+    "writes the export to --output (a file of an earlier run is left as it was otherwise).\n"
+    "What passes: the result's acceptance, from magcald's [acceptance] config and --fit-body's\n"
+    "\"acceptance\" (key by key). With no limits set in either, any fit whose verdict is not\n"
+    "poor passes, however short the rotation (--timeout cuts it): a rig sets at least\n"
+    "coverage_min.\n"
+    "Exit status: 0 pass, 3 fail (the acceptance, or without limits a poor verdict), 1 not\n"
+    "completed (the session was stopped by something other than the coverage target or\n"
+    "--timeout: another client's /stop, a daemon restart, max_samples or duration), could not\n"
+    "fit or verify, or the export refused (the daemon's code on stderr); 2 error; Ctrl-C stops\n"
+    "the session and exits 2. With --until-pass the status is the last attempt's.\n";
 
 // Set by SIGINT/SIGTERM; the wait loop notices it within one poll.
 std::atomic<bool> g_interrupted{false};
@@ -65,6 +77,7 @@ struct RunOptions {
   bool until_pass = false;
   int attempts = 3;  // with until_pass
   std::optional<std::string> export_format;
+  report::ExportOptions export_options;  // --driver, --external, --orient
   std::optional<std::string> output;
   bool quiet = false;
   bool help = false;
@@ -85,48 +98,63 @@ double parse_number(const std::string& text, double low, double high) {
 }
 
 // Every option of `magcal run`: the parser and --help both come from this table.
+report::ExportOptions& export_of(RunOptions& options) {
+  return options.export_options;
+}
+
 const std::vector<cli::Option<RunOptions>>& run_options() {
   using O = RunOptions;
   using V = const std::string&;
-  static const std::vector<cli::Option<O>> table = {
-      cli::daemon_url_row<O>(),
-      cli::token_file_row<O, token_argument>(),
-      {{"label", "L", "", "session label (e.g. the unit's serial number)"},
-       [](O& o, V v) { o.label = v; }},
-      {{"until-coverage", "F", "0.95", "stop when coverage reaches F in (0, 1]"},
-       [](O& o, V v) { o.until_coverage = parse_number(v, 0, 1); }},
-      {{"timeout", "S", "120", "stop a rotation after S seconds at the latest"},
-       [](O& o, V v) { o.timeout_s = parse_number(v, 0, 7 * 86400); }},
-      {{"fit-body", "JSON", "",
-        "body of POST /fit, e.g. '{\"acceptance\": {\"coverage_min\": 0.9}}'"},
-       [](O& o, V v) {
-         o.fit_body = json::parse(v, nullptr, false);
-         if (!o.fit_body.is_object()) throw std::invalid_argument("is not a JSON object");
-       }},
-      {{"verify", "", "", "after the fit, collect a second rotation and verify on it"},
-       [](O& o, V) { o.verify = true; }},
-      {{"until-pass", "", "",
-        "when the unit fails (exit 3) or cannot be fitted (exit 1), turn it again: a new "
-        "session, fit (and verification), until it passes"},
-       [](O& o, V) { o.until_pass = true; }},
-      {{"attempts", "N", "3", "at most N attempts with --until-pass, 1 to 100"},
-       [](O& o, V v) {
-         const double n = parse_number(v, 0, 100);
-         if (n != std::floor(n) || n < 1) throw std::invalid_argument("is not an integer 1 to 100");
-         o.attempts = static_cast<int>(n);
-       }},
-      {{"export", "c|ardupilot|px4", "", "write the result's export to --output"},
-       [](O& o, V v) {
-         const auto format = report::parse_export_format(v);
-         if (!format || *format == report::ExportFormat::json)
-           throw std::invalid_argument("is not one of " +
-                                       report::export_format_names({report::ExportFormat::json}));
-         o.export_format = v;
-       }},
-      {{"output", "F", "", "the file --export writes"}, [](O& o, V v) { o.output = v; }},
-      {{"quiet", "", "", "no progress"}, [](O& o, V) { o.quiet = true; }},
-      {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
-  };
+  // The rows up to --export, the export rows `magcal fit` has, then the rest.
+  static const std::vector<cli::Option<O>> table = [] {
+    std::vector<cli::Option<O>> rows = {
+        cli::daemon_url_row<O>(),
+        cli::token_file_row<O, token_argument>(),
+        {{"label", "L", "", "session label (e.g. the unit's serial number)"},
+         [](O& o, V v) { o.label = v; }},
+        {{"until-coverage", "F", "0.95", "stop when coverage reaches F in (0, 1]"},
+         [](O& o, V v) { o.until_coverage = parse_number(v, 0, 1); }},
+        {{"timeout", "S", "120", "stop a rotation after S seconds at the latest"},
+         [](O& o, V v) { o.timeout_s = parse_number(v, 0, 7 * 86400); }},
+        {{"fit-body", "JSON", "",
+          "body of POST /fit, e.g. '{\"acceptance\": {\"coverage_min\": 0.9}}'"},
+         [](O& o, V v) {
+           o.fit_body = json::parse(v, nullptr, false);
+           if (!o.fit_body.is_object()) throw std::invalid_argument("is not a JSON object");
+         }},
+        {{"verify", "", "", "after the fit, collect a second rotation and verify on it"},
+         [](O& o, V) { o.verify = true; }},
+        {{"until-pass", "", "",
+          "when the unit fails (exit 3) or is not completed or cannot be fitted (exit 1), turn "
+          "it again: a new session, fit (and verification), until it passes"},
+         [](O& o, V) { o.until_pass = true; }},
+        {{"attempts", "N", "3", "at most N attempts with --until-pass, 1 to 100"},
+         [](O& o, V v) {
+           const double n = parse_number(v, 0, 100);
+           if (n != std::floor(n) || n < 1)
+             throw std::invalid_argument("is not an integer 1 to 100");
+           o.attempts = static_cast<int>(n);
+         }},
+        {{"export", "c|ardupilot|px4", "", "on a pass, write the result's export to --output"},
+         [](O& o, V v) {
+           const auto format = report::parse_export_format(v);
+           if (!format || *format == report::ExportFormat::json)
+             throw std::invalid_argument("is not one of " +
+                                         report::export_format_names({report::ExportFormat::json}));
+           o.export_format = v;
+         }},
+        {{"output", "F", "",
+          "the file --export writes, only when the run passes (written whole, then renamed)"},
+         [](O& o, V v) { o.output = v; }},
+        {{"quiet", "", "", "no progress"}, [](O& o, V) { o.quiet = true; }},
+        {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
+    };
+    const std::vector<cli::Option<O>> exports = export_option_rows<O, export_of>();
+    const auto at = std::find_if(rows.begin(), rows.end(),
+                                 [](const cli::Option<O>& row) { return row.name == "output"; });
+    rows.insert(at, exports.begin(), exports.end());
+    return rows;
+  }();
   return table;
 }
 
@@ -141,28 +169,54 @@ RunOptions parse_arguments(int argc, char** argv) {
   return o;
 }
 
+// How a rotation ended. Only the run's own ends complete one: the coverage target (the daemon's
+// auto-stop, which the run asked for) or --timeout (the run's /stop). A session stopped by
+// anything else (another client's /stop, a restart, max_samples, duration) or replaced by
+// another is not this run's rotation, and its samples are not fitted.
+struct RotationEnd {
+  bool completed = false;
+  std::string why;  // when not completed: what stopped it
+  json session;     // the session object last seen
+};
+
 // One rotation: start, show progress, stop at the condition or the timeout.
-void collect(DaemonClient& daemon, const RunOptions& options, const char* what) {
+RotationEnd collect(DaemonClient& daemon, const RunOptions& options, const char* what) {
   json start = {{"auto_stop_coverage", options.until_coverage}};
   if (options.label) start["label"] = *options.label;
   int status = 0;
   const json started = daemon.request_json("POST", "/start", start, &status);
   if (status != 201) throw Failure{2, std::string("POST /start: ") + error_text(started)};
+  const std::string id = started.value("id", "");
   const bool tty = isatty(STDERR_FILENO) == 1;
   if (!options.quiet)
     std::fprintf(stderr, "%s: session %s: turn the unit through every direction\n", what,
-                 started.value("id", "?").c_str());
+                 id.c_str());
   const auto deadline = std::chrono::steady_clock::now() +
                         std::chrono::milliseconds(std::lround(options.timeout_s * 1000));
   auto last_line = std::chrono::steady_clock::time_point{};
+  RotationEnd end;
+  bool unreachable_said = false;
   while (true) {
-    const json s = daemon.request_json("GET", "/status");
+    json s;
+    try {
+      s = daemon.request_json("GET", "/status");
+    } catch (const DaemonError& error) {
+      // A daemon restarting is away for a moment: keep asking until the deadline, then judge
+      // the session it comes back with.
+      if (g_interrupted || std::chrono::steady_clock::now() >= deadline) throw;
+      if (!unreachable_said)
+        std::fprintf(stderr, "magcal run: %s: %s; asking again\n", what, error.what());
+      unreachable_said = true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+      continue;
+    }
     const json session = s.value("session", json());
-    const bool collecting = s.value("state", "") == "collecting";
-    const double coverage = session.is_object()
-                                ? session.value("coverage", json::object()).value("fraction", 0.0)
-                                : 0.0;
-    const std::uint64_t samples = session.is_object() ? session.value("samples", 0ULL) : 0;
+    const bool ours = session.is_object() && session.value("id", "") == id;
+    if (ours) end.session = session;
+    const bool collecting = ours && session.value("state", "") == "collecting";
+    const double coverage =
+        ours ? session.value("coverage", json::object()).value("fraction", 0.0) : 0.0;
+    const std::uint64_t samples = ours ? session.value("samples", 0ULL) : 0;
     const auto now = std::chrono::steady_clock::now();
     if (!options.quiet && tty) {
       const int width = 30;
@@ -175,26 +229,59 @@ void collect(DaemonClient& daemon, const RunOptions& options, const char* what) 
                    static_cast<unsigned long long>(samples));
       last_line = now;
     }
-    if (!collecting) break;  // stopped by the daemon (coverage reached, or a limit)
+    if (!ours) {
+      end.why = session.is_object()
+                    ? "another session (" + session.value("id", "?") + ") replaced it"
+                    : "the daemon has no session";
+      break;
+    }
+    if (!collecting) {
+      const json reason = session.value("stop_reason", json());
+      end.completed = reason == "coverage";
+      if (!end.completed)
+        end.why = "stop_reason " + (reason.is_string() ? reason.get<std::string>() : reason.dump());
+      break;
+    }
     if (g_interrupted || now >= deadline) {
-      daemon.request("POST", "/stop");
-      if (!g_interrupted)  // said even with --quiet: the fit that follows has less to go on
-        std::fprintf(
-            stderr,
-            "magcal run: %s: the timeout (%g s) stopped the rotation with coverage at %.3f, "
-            "short of --until-coverage %g\n",
-            what, options.timeout_s, coverage, options.until_coverage);
+      const auto [code, text] = daemon.request("POST", "/stop");
+      if (g_interrupted) break;
+      if (code == 409) continue;  // it stopped meanwhile: its stop_reason says by what
+      if (code != 200) throw Failure{2, "POST /stop: HTTP " + std::to_string(code)};
+      end.completed = true;
+      const json stopped = json::parse(text, nullptr, false);
+      if (stopped.is_object()) end.session = stopped;
+      // Said even with --quiet: the fit that follows has less to go on.
+      std::fprintf(stderr,
+                   "magcal run: %s: the timeout (%g s) stopped the rotation with coverage at "
+                   "%.3f, short of --until-coverage %g\n",
+                   what, options.timeout_s, coverage, options.until_coverage);
       break;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(200));  // poll period of the bar
   }
   if (!options.quiet && tty) std::fputc('\n', stderr);
   if (g_interrupted) throw Failure{2, "interrupted; the session was stopped"};
+  if (!end.completed)
+    std::fprintf(stderr,
+                 "magcal run: %s: session %s was stopped by something other than this run (%s): "
+                 "not completed, not fitted\n",
+                 what, id.c_str(), end.why.c_str());
+  return end;
+}
+
+// The reply of a rotation that was not completed: an error envelope (as a refusal's) with the
+// session as it was last seen.
+json not_completed(const RotationEnd& end) {
+  return {{"error",
+           {{"code", "ROTATION_NOT_COMPLETED"},
+            {"message", "the session was stopped by something other than magcal run: " + end.why}}},
+          {"session", end.session}};
 }
 
 struct Attempt {
-  int exit_code = 0;  // 0 pass, 3 fail, 1 could not fit or verify
+  int exit_code = 0;  // 0 pass, 3 fail, 1 not completed, could not fit or verify, export refused
   json reply;         // the result, verification or refusal JSON
+  std::string export_text;  // with --export: the export of the result
 };
 
 // Names the failing checks on stderr; true when the reply passed. Without acceptance limits
@@ -220,37 +307,80 @@ bool report_acceptance(const json& reply, const json& fit) {
   return false;
 }
 
-// One unit, once: a rotation, the fit, the export, optionally a second rotation and its
-// verification. Throws Failure{2} for an error (which no new attempt mends).
+// One unit, once: a rotation, the fit, its export, optionally a second rotation and its
+// verification. The export is kept in memory: run() writes it only on a pass. Throws
+// Failure{2} for an error (which no new attempt mends).
 Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
-  collect(daemon, options, "rotation 1");
+  const RotationEnd first = collect(daemon, options, "rotation 1");
+  if (!first.completed) return {1, not_completed(first), {}};
   int status = 0;
   const json fit = daemon.request_json("POST", "/fit", options.fit_body, &status);
   if (status == 422) {
     std::fprintf(stderr, "magcal run: cannot calibrate: %s\n", error_text(fit).c_str());
-    return {1, fit};
+    return {1, fit, {}};
   }
   if (status != 200) throw Failure{2, "POST /fit: " + error_text(fit)};
-  json result = fit;
+  Attempt attempt;
+  attempt.reply = fit;
   if (options.export_format) {
-    const auto [code, text] = daemon.request("GET", "/result?format=" + *options.export_format);
-    if (code != 200) throw Failure{2, "GET /result: HTTP " + std::to_string(code)};
-    std::ofstream out(*options.output);
-    if (!(out << text)) throw Failure{2, "cannot write " + *options.output};
+    // This session's result, not the latest: another client may fit meanwhile.
+    const std::string path = "/sessions/" + fit.value("session_id", "") +
+                             "/result?format=" + *options.export_format +
+                             export_query(options.export_options);
+    const auto [code, text] = daemon.request("GET", path);
+    if (code == 422) {  // the target refuses this calibration: as `magcal fit --format`, exit 1
+      const json refusal = json::parse(text, nullptr, false);
+      std::fprintf(stderr, "magcal run: export refused (%s)\n",
+                   refusal.is_discarded() ? text.c_str() : error_text(refusal).c_str());
+      return {1, fit, {}};
+    }
+    if (code != 200) {
+      const json reply = json::parse(text, nullptr, false);
+      throw Failure{2, "GET " + path + ": HTTP " + std::to_string(code) + " " +
+                           (reply.is_discarded() ? text : error_text(reply))};
+    }
+    attempt.export_text = text;
   }
   if (options.verify) {
-    collect(daemon, options, "rotation 2 (verification)");
+    const RotationEnd second = collect(daemon, options, "rotation 2 (verification)");
+    if (!second.completed) return {1, not_completed(second), {}};
     json body = {{"calibration", "latest"}};
     if (options.fit_body.contains("acceptance"))
       body["acceptance"] = options.fit_body["acceptance"];
-    result = daemon.request_json("POST", "/verify", body, &status);
+    attempt.reply = daemon.request_json("POST", "/verify", body, &status);
     if (status == 422) {
-      std::fprintf(stderr, "magcal run: cannot verify: %s\n", error_text(result).c_str());
-      return {1, result};
+      std::fprintf(stderr, "magcal run: cannot verify: %s\n", error_text(attempt.reply).c_str());
+      return {1, attempt.reply, {}};
     }
-    if (status != 200) throw Failure{2, "POST /verify: " + error_text(result)};
+    if (status != 200) throw Failure{2, "POST /verify: " + error_text(attempt.reply)};
   }
-  return {report_acceptance(result, fit) ? 0 : 3, result};
+  attempt.exit_code = report_acceptance(attempt.reply, fit) ? 0 : 3;
+  return attempt;
+}
+
+// Writes `text` to `path` whole or not at all: a temporary file beside it, renamed over it, so
+// no reader sees half an export and a failed write leaves the earlier file as it was.
+void write_whole(const std::string& path, const std::string& text) {
+  const std::string temporary = path + ".tmp-" + std::to_string(getpid());
+  const int fd = open(temporary.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
+  if (fd < 0)
+    throw Failure{2, "cannot write " + temporary + ": " + std::strerror(errno) + "; " + path +
+                         " not written"};
+  std::size_t done = 0;
+  while (done < text.size()) {
+    const ssize_t n = write(fd, text.data() + done, text.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;
+    done += static_cast<std::size_t>(n);
+  }
+  const int saved = errno;
+  const bool ok = done == text.size() && fsync(fd) == 0;
+  close(fd);
+  if (!ok || std::rename(temporary.c_str(), path.c_str()) != 0) {
+    const std::string why = std::strerror(ok ? errno : saved);
+    std::remove(temporary.c_str());
+    throw Failure{2, "cannot write " + path + ": " + why + "; not written"};
+  }
 }
 
 int run(int argc, char** argv) {
@@ -286,6 +416,19 @@ int run(int argc, char** argv) {
   if (options.until_pass && !options.quiet && last.exit_code != 0)
     std::fprintf(stderr, "magcal run: no pass in %d attempts\n", attempts);
   std::fputs((last.reply.dump(2) + "\n").c_str(), stdout);
+  std::fflush(stdout);
+  if (options.output) {
+    if (last.exit_code == 0) {
+      write_whole(*options.output, last.export_text);
+    } else {
+      std::error_code error;
+      std::fprintf(stderr, "magcal run: %s not written (the run did not pass)%s\n",
+                   options.output->c_str(),
+                   std::filesystem::exists(*options.output, error)
+                       ? "; the file there is an earlier one, left as it was"
+                       : "");
+    }
+  }
   return last.exit_code;
 }
 
