@@ -7,7 +7,6 @@ add_library(magcald_core STATIC
   src/log.cpp
   src/sd_notify.cpp
   src/serial_port.cpp
-  src/token_file.cpp
   src/storage.cpp
   src/utc_time.cpp
   src/sample_chunks.cpp
@@ -45,7 +44,7 @@ set_source_files_properties(src/device_reader.cpp src/sim_bridge.cpp src/main.cp
   PROPERTIES COMPILE_OPTIONS "${MAGCAL_ASIO_FILE_OPTIONS}")
 
 add_executable(magcald src/main.cpp)
-target_link_libraries(magcald PRIVATE magcald_core magcal_warnings)
+target_link_libraries(magcald PRIVATE magcald_core magcal_input magcal_warnings)
 
 install(TARGETS magcald RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 

@@ -1,6 +1,7 @@
 # The sample-file reader of the command-line tools (files, stdin, gzip), and the small-file
-# reader they share with magcald (configs, tokens, JSON results). No device or network I/O.
-add_library(magcal_input STATIC src/sample_file.cpp src/small_file.cpp)
+# reader and token-file reader they share with magcald (configs, tokens, JSON results). No device or network I/O.
+add_library(magcal_input STATIC src/sample_file.cpp src/small_file.cpp
+  src/token_file.cpp)
 target_include_directories(magcal_input PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 # zlib: gzip-compressed sample files (read_sample_path).
 find_package(ZLIB REQUIRED)

@@ -2,22 +2,20 @@
 
 #include <httplib.h>
 
-#include "input_error.hpp"
+#include <cstdio>
 
 #include "magcal/cli/option_table.hpp"
+#include "magcal/input/token_file.hpp"
 
 namespace magcal::programs {
 
 using nlohmann::json;
 
 std::string read_token_file(const std::string& path) {
-  // magcald's bound: a token file is small, a larger one is the wrong file.
-  constexpr std::size_t kMaxTokenFileBytes = 4096;
-  const std::string text = read_side_file("--token-file", path, kMaxTokenFileBytes);
-  const std::string line = text.substr(0, text.find('\n'));
-  if (line.empty())
-    throw DaemonError("--token-file " + path + ": cannot read a token (first line, non-empty)");
-  return line;
+  const input::TokenFile file = input::read_token_file(path);
+  if (!file.token) throw DaemonError("--token-file: " + file.error);
+  if (file.warning) std::fprintf(stderr, "warning: --token-file: %s\n", file.warning->c_str());
+  return *file.token;
 }
 
 DaemonClient::DaemonClient(const std::string& url, const std::optional<std::string>& token)

@@ -22,8 +22,9 @@ class DaemonError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-// The token of --token-file: the first line, non-empty, of a small regular file. Throws
-// DaemonError, or InputError for a file that is not one.
+// The token of --token-file, by magcald's own rules (magcal/input/token_file.hpp): the first
+// line, trimmed; a file group or others may write is refused, one they may read is used with a
+// warning on stderr. Throws DaemonError.
 std::string read_token_file(const std::string& path);
 // The same, for an option table's setter: throws cli::UsageError with that message.
 std::string token_argument(const std::string& path);

@@ -24,6 +24,7 @@
 #include "device_reader.hpp"
 #include "live_fit.hpp"
 #include "log.hpp"
+#include "magcal/input/token_file.hpp"
 #include "magcal/sim/simulator.hpp"
 #include "magcal/web/service.hpp"
 #include "options.hpp"
@@ -32,7 +33,6 @@
 #include "session_store.hpp"
 #include "sim_bridge.hpp"
 #include "state_dir_guard.hpp"
-#include "token_file.hpp"
 
 namespace asio = boost::asio;
 using namespace magcal::daemon;
@@ -119,7 +119,7 @@ class Housekeeping {
 // The token from --token-file, with its warning logged; nullopt (and the reason logged) when
 // refused.
 std::optional<std::string> load_token(const std::string& path) {
-  const TokenFile file = read_token_file(path);
+  const magcal::input::TokenFile file = magcal::input::read_token_file(path);
   if (!file.token) {
     log::error(file.error);
     return std::nullopt;

@@ -1,4 +1,4 @@
-#include "token_file.hpp"
+#include "magcal/input/token_file.hpp"
 
 #include <sys/stat.h>
 
@@ -6,7 +6,7 @@
 
 #include "magcal/input/small_file.hpp"
 
-namespace magcal::daemon {
+namespace magcal::input {
 
 namespace {
 
@@ -29,10 +29,10 @@ TokenFile read_token_file(const std::string& path) {
   TokenFile result;
   // Symlinks are followed: /etc often links configuration elsewhere; the mode checked is that
   // of the file actually read (fstat on the open descriptor, no race with a rename).
-  input::SmallFile file;
+  SmallFile file;
   try {
-    file = input::read_small_file(path, kMaxTokenFileBytes);
-  } catch (const input::SmallFileError& error) {
+    file = read_small_file(path, kMaxTokenFileBytes);
+  } catch (const SmallFileError& error) {
     result.error = std::string("token file: ") + error.what();
     return result;
   }
@@ -69,4 +69,4 @@ TokenFile read_token_file(const std::string& path) {
   return result;
 }
 
-}  // namespace magcal::daemon
+}  // namespace magcal::input
