@@ -4,7 +4,9 @@
 // noise gives.
 #include <gtest/gtest.h>
 #include <signal.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <filesystem>
@@ -366,4 +368,182 @@ TEST_F(Rig, AHookThatIsNotAnAbsolutePathIsRefusedAtStartUp) {
   ASSERT_TRUE(status.has_value());
   EXPECT_EQ(WEXITSTATUS(*status), 2);
   EXPECT_NE(daemon.log_text().find("absolute"), std::string::npos) << daemon.log_text();
+}
+
+namespace {
+constexpr uid_t kNobody = 65534;
+const std::vector<std::string> kAsNobody = {"/usr/bin/setpriv", "--reuid=65534", "--regid=65534",
+                                            "--clear-groups"};
+
+// Waits until the daemon collects a session other than those in `seen`; its id, "" on timeout.
+std::string wait_for_new_session(const DaemonProcess& daemon, std::vector<std::string>& seen) {
+  std::string id;
+  wait_until(
+      [&] {
+        const json s = daemon.status();
+        if (s.value("state", "") != "collecting") return false;
+        id = s["session"].value("id", "");
+        return !names(seen, id);
+      },
+      30s);
+  if (!id.empty()) seen.push_back(id);
+  return id;
+}
+}  // namespace
+
+// Only the run's own ends (its coverage target, its --timeout) complete a rotation: a session
+// another client stopped is not fitted, exits 1 and, with --until-pass, is turned again; no
+// export is written, and an earlier file at --output is left as it was.
+TEST_F(Rig, MagcalRunDoesNotPassARotationAnotherClientStoppedAndTurnsTheUnitAgain) {
+  auto daemon = rig_daemon("sim:rate=100,seed=41", config());
+  const fs::path exported = dir_.path() / "unit.param";
+  write_text(exported, "an earlier unit's\n");
+  const pid_t pid = spawn(
+      rig_run(*daemon, {"--until-coverage", "1", "--timeout", "600", "--until-pass", "--attempts",
+                        "2", "--export", "ardupilot", "--output", exported.string()}),
+      dir_.path());
+  std::vector<std::string> seen;
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
+    EXPECT_EQ(daemon->post("/stop").status, 200);  // another client's stop
+  }
+  const RunResult r = finish(pid, dir_.path());
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("stop_reason requested"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("attempt 1 of 2 did not pass"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("not written"), std::string::npos) << r.err;
+  const json reply = json::parse(r.out);
+  EXPECT_EQ(reply["error"]["code"], "ROTATION_NOT_COMPLETED");
+  EXPECT_EQ(reply["session"]["id"], seen.back());
+  EXPECT_EQ(daemon->get("/result").status, 404);  // neither session was fitted
+  EXPECT_EQ(read_text(exported), "an earlier unit's\n");
+}
+
+// A daemon restarted mid-rotation comes back with the session stopped (daemon_restart): the run
+// waits for it through the gap and does not fit what reached the disk.
+TEST_F(Rig, MagcalRunDoesNotPassARotationCutByADaemonRestart) {
+  const fs::path state = dir_.path() / "state";
+  fs::create_directories(state);
+  auto daemon = rig_daemon("sim:rate=100,seed=42", config(), state);
+  const int port = daemon->port();
+  const fs::path exported = dir_.path() / "unit.param";
+  const pid_t pid =
+      spawn(rig_run(*daemon, {"--until-coverage", "1", "--timeout", "600", "--quiet", "--export",
+                              "ardupilot", "--output", exported.string()}),
+            dir_.path());
+  ASSERT_TRUE(wait_until([&] { return daemon->status().value("state", "") == "collecting"; }, 30s));
+  daemon->send_signal(SIGTERM);
+  ASSERT_TRUE(daemon->wait_exit(30s).has_value());
+  // The same port, so the run finds it again.
+  DaemonConfig c;
+  c.args = {"--device", "sim:rate=100,seed=42",
+            "--config", config().string(),
+            "--listen", "127.0.0.1:" + std::to_string(port)};
+  c.state_dir = state;
+  c.add_listen = false;
+  DaemonProcess restarted(c);
+  restarted.start();
+  ASSERT_TRUE(restarted.wait_healthy()) << restarted.log_text();
+  const RunResult r = finish(pid, dir_.path());
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("stop_reason daemon_restart"), std::string::npos) << r.err;
+  EXPECT_EQ(json::parse(r.out)["session"]["stop_reason"], "daemon_restart");
+  EXPECT_EQ(restarted.get("/result").status, 404);
+  EXPECT_FALSE(fs::exists(exported));
+}
+
+// The export is written on a pass only: a failing unit leaves an earlier file untouched, also
+// after --until-pass's last attempt; a pass writes the file whole and leaves no temporary.
+TEST_F(Rig, MagcalRunWritesTheExportOnlyForAPassAndWithTheExportOptions) {
+  auto daemon = rig_daemon("sim:rate=500,seed=43", config());
+  const fs::path exported = dir_.path() / "unit.param";
+  write_text(exported, "an earlier unit's\n");
+  const auto failed =
+      run(rig_run(*daemon,
+                  {"--until-coverage", "0.8", "--timeout", "60", "--quiet", "--until-pass",
+                   "--attempts", "2", "--fit-body", R"({"acceptance": {"radius_std_max": 0.0001}})",
+                   "--export", "ardupilot", "--output", exported.string()}),
+          dir_.path());
+  EXPECT_EQ(failed.exit_code, 3) << failed.err;
+  EXPECT_NE(failed.err.find("radius_std_max"), std::string::npos) << failed.err;
+  EXPECT_NE(failed.err.find("not written (the run did not pass); the file there is an earlier"),
+            std::string::npos)
+      << failed.err;
+  EXPECT_EQ(read_text(exported), "an earlier unit's\n");
+
+  const auto passed =
+      run(rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "60", "--quiet", "--verify",
+                            "--export", "ardupilot", "--external", "--orient", "4", "--driver",
+                            "qmc5883l", "--output", exported.string()}),
+          dir_.path());
+  ASSERT_EQ(passed.exit_code, 0) << passed.err;
+  const std::string text = read_text(exported);
+  EXPECT_NE(text.find("\nCOMPASS_EXTERNAL,1\n"), std::string::npos) << text;
+  EXPECT_NE(text.find("\nCOMPASS_ORIENT,4\n"), std::string::npos) << text;
+  EXPECT_NE(text.find("qmc5883l driver"), std::string::npos) << text;
+  for (const auto& entry : fs::directory_iterator(dir_.path()))
+    EXPECT_EQ(entry.path().filename().string().find(".tmp-"), std::string::npos) << entry.path();
+
+  const auto bad = run(
+      rig_run(*daemon, {"--export", "ardupilot", "--orient", "38", "--output", exported.string()}),
+      dir_.path());
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.err.find("--orient '38'"), std::string::npos) << bad.err;
+}
+
+// An export the target refuses (a result in counts for ArduPilot) is exit 1, as `magcal fit
+// --format ardupilot`, with the daemon's code on stderr and the fit on stdout.
+TEST_F(Rig, MagcalRunSaysWhyTheDaemonRefusedTheExport) {
+  DaemonConfig c;
+  c.args = {"--device", "sim:rate=500,seed=44", "--units", "counts", "--config", config().string()};
+  DaemonProcess daemon(c);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  const fs::path exported = dir_.path() / "unit.param";
+  const auto r = run(rig_run(daemon, {"--until-coverage", "0.8", "--timeout", "60", "--quiet",
+                                      "--export", "ardupilot", "--output", exported.string()}),
+                     dir_.path());
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("export refused (UNITS_NOT_PHYSICAL: "), std::string::npos) << r.err;
+  EXPECT_EQ(json::parse(r.out)["units"], "counts");
+  EXPECT_FALSE(fs::exists(exported));
+}
+
+// The client reads a token file by magcald's rules: a Windows line end is trimmed, a file group
+// or others may write is refused. Run as an unprivileged user: root would read any file.
+TEST_F(Rig, MagcalRunReadsTheTokenFileAsMagcaldDoes) {
+  const fs::path shared = dir_.path() / "nobody";
+  fs::create_directory(shared);
+  fs::permissions(dir_.path(), fs::perms(0755));
+  fs::permissions(shared, fs::perms(0755));
+  const auto token_file = [&](const std::string& name, mode_t mode) {
+    const fs::path path = shared / name;
+    write_text(path, "s3cr3t-token\r\n");
+    EXPECT_EQ(::chown(path.c_str(), kNobody, kNobody), 0);
+    EXPECT_EQ(::chmod(path.c_str(), mode), 0);
+    return path;
+  };
+  const fs::path good = token_file("token", 0600), writable = token_file("token-620", 0620);
+  DaemonConfig c;
+  c.args = {"--device",        "sim:rate=500,seed=45", "--config",
+            config().string(), "--token-file",         good.string()};
+  DaemonProcess daemon(c);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  daemon.set_token("s3cr3t-token");
+  const auto as_nobody = [&](const fs::path& token) {
+    std::vector<std::string> args = kAsNobody;
+    const std::vector<std::string> rest = rig_run(
+        daemon,
+        {"--token-file", token.string(), "--until-coverage", "0.8", "--timeout", "60", "--quiet"});
+    args.insert(args.end(), rest.begin(), rest.end());
+    return run(args, dir_.path());
+  };
+  const auto accepted = as_nobody(good);
+  EXPECT_EQ(accepted.exit_code, 0) << accepted.err;
+  const auto refused = as_nobody(writable);
+  EXPECT_EQ(refused.exit_code, 2) << refused.err;
+  EXPECT_NE(refused.err.find("writable by group or others (mode 0620)"), std::string::npos)
+      << refused.err;
+  EXPECT_EQ(daemon.get("/sessions").json()["sessions"].size(), 1u);  // the refused one sent none
 }
