@@ -184,8 +184,7 @@ Reply DaemonService::fit(const json& body) {
   add_session_identity(result, snapshot->session_id);
   const std::uint64_t seq =
       store_.store_result(snapshot->session_id, result, fit::to_string(outcome.result->verdict));
-  if (hook_ != nullptr && seq != 0)
-    hook_->submit(state_dir_ / "sessions" / snapshot->session_id / "result.json");
+  if (seq != 0) hand_to_hook(result, "fit", seq);
   return json_reply(200, std::move(result));
 }
 
@@ -206,9 +205,12 @@ std::optional<Reply> DaemonService::request_acceptance(const json& body,
   return std::nullopt;
 }
 
-void DaemonService::set_result_hook(ResultHook* hook, std::filesystem::path state_dir) {
-  hook_ = hook;
-  state_dir_ = std::move(state_dir);
+void DaemonService::hand_to_hook(const json& document, const char* kind, std::uint64_t result_seq) {
+  if (hook_ == nullptr) return;
+  json file = document;
+  file["kind"] = kind;
+  file["result_seq"] = result_seq;
+  hook_->submit(std::to_string(result_seq) + ".json", file.dump(2) + "\n");
 }
 
 Reply DaemonService::verify(const json& body) {

@@ -57,9 +57,9 @@ class DaemonService final : public web::Service {
 
   // The config's [acceptance] limits; call before the server starts (read by HTTP workers).
   void set_acceptance(report::AcceptanceLimits limits);
-  // The fleet hook handed each stored result file (sessions/<id>/result.json under state_dir);
-  // call before the server starts. The hook must outlive the service.
-  void set_result_hook(ResultHook* hook, std::filesystem::path state_dir);
+  // The fleet hook handed each stored fit and verification; call before the server starts. The
+  // hook must outlive the service.
+  void set_result_hook(ResultHook* hook) { hook_ = hook; }
   // The live fit /status reports as "live_fit"; call before the server starts. Must outlive
   // the service.
   void set_live_fit(LiveFit* live_fit) { live_fit_ = live_fit; }
@@ -87,6 +87,9 @@ class DaemonService final : public web::Service {
   // 422 UNITS_MISMATCH when no factor relates the two (counts and a physical unit).
   std::optional<web::Reply> match_units(const nlohmann::json& result, const std::string& session_id,
                                         std::vector<Eigen::Vector3d>& samples);
+  // Hands a stored fit or verification (`document`, as the reply gives it) to the hook, with
+  // its kind and result_seq, as on-result/<result_seq>.json.
+  void hand_to_hook(const nlohmann::json& document, const char* kind, std::uint64_t result_seq);
   // session_id, label and the session's bridge, into a result or verification JSON.
   void add_session_identity(nlohmann::json& out, const std::string& session_id);
 
@@ -100,7 +103,6 @@ class DaemonService final : public web::Service {
   // Judged fits and verifications since start-up, by outcome (/metrics).
   std::atomic<std::uint64_t> acceptance_passed_{0};
   std::atomic<std::uint64_t> acceptance_failed_{0};
-  std::filesystem::path state_dir_;
   DeviceRoutes* device_routes_ = nullptr;
 };
 

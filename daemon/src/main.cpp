@@ -231,14 +231,15 @@ int run(const Options& options, const std::vector<std::string>& args) {
   if (sim) sim->start();
 
   std::optional<ResultHook> hook;  // declared before the service, so it outlives it
-  if (!options.on_result.empty()) hook.emplace(options.on_result, options.on_result_timeout);
+  if (!options.on_result.empty())
+    hook.emplace(options.on_result, options.on_result_timeout, options.state_dir);
   LiveFit live_fit(store, device);  // declared before the service, so it outlives it
   DaemonService service(store, device, token.has_value());
   DeviceRoutes device_routes(device, store);
   service.set_device_routes(&device_routes);
   service.set_acceptance(options.acceptance);
   service.set_live_fit(&live_fit);
-  if (hook) service.set_result_hook(&*hook, options.state_dir);
+  if (hook) service.set_result_hook(&*hook);
   magcal::web::ServerOptions server_options;
   server_options.host = options.listen_host;
   server_options.port = options.listen_port;

@@ -10,6 +10,7 @@
 #include <stdexcept>
 
 #include "log.hpp"
+#include "storage.hpp"
 
 extern char** environ;
 
@@ -19,6 +20,9 @@ namespace {
 // Results waiting for the hook; beyond this the hook is far behind and new ones are dropped
 // (counted) rather than held without bound.
 constexpr std::size_t kMaxQueued = 64;
+
+// The run files' directory in the state dir (removed files only; nothing reads it at load).
+constexpr const char* kRunDirectory = "on-result";
 
 }  // namespace
 
@@ -32,8 +36,12 @@ std::vector<std::string> parse_hook_command(const std::string& text) {
   return words;
 }
 
-ResultHook::ResultHook(std::vector<std::string> command, std::chrono::milliseconds timeout)
-    : command_(std::move(command)), timeout_(timeout), thread_([this] { worker(); }) {}
+ResultHook::ResultHook(std::vector<std::string> command, std::chrono::milliseconds timeout,
+                       std::filesystem::path state_dir)
+    : command_(std::move(command)),
+      timeout_(timeout),
+      state_dir_(std::move(state_dir)),
+      thread_([this] { worker(); }) {}
 
 ResultHook::~ResultHook() {
   {
@@ -45,16 +53,16 @@ ResultHook::~ResultHook() {
   thread_.join();
 }
 
-void ResultHook::submit(const std::filesystem::path& result_file) {
+void ResultHook::submit(std::string name, std::string content) {
   {
     std::lock_guard lock(mutex_);
     if (queue_.size() >= kMaxQueued) {
       ++figures_.dropped;
       log::warning("on_result: " + std::to_string(kMaxQueued) +
-                   " results already wait for the hook; dropped " + result_file.string());
+                   " results already wait for the hook; dropped " + name);
       return;
     }
-    queue_.push_back(result_file);
+    queue_.push_back(Run{std::move(name), std::move(content)});
   }
   wake_.notify_one();
 }
@@ -66,7 +74,7 @@ ResultHookFigures ResultHook::figures() {
 
 void ResultHook::worker() {
   while (true) {
-    std::filesystem::path next;
+    Run next;
     {
       std::unique_lock lock(mutex_);
       wake_.wait(lock, [this] { return stopping_ || !queue_.empty(); });
@@ -79,7 +87,23 @@ void ResultHook::worker() {
   }
 }
 
-void ResultHook::run_once(const std::filesystem::path& result_file) {
+void ResultHook::run_once(const Run& run) {
+  const storage::StatePath file(state_dir_, std::filesystem::path(kRunDirectory) / run.name);
+  auto error = storage::make_directory(storage::StatePath(state_dir_, kRunDirectory));
+  if (!error) error = storage::write_file_atomic(file, run.content);
+  if (error) {
+    log::warning("on_result: not run for " + run.name + ": " + *error);
+    std::lock_guard lock(mutex_);
+    ++figures_.failures;
+    return;
+  }
+  spawn_and_wait(file.full());
+  // The file is the run's: a hook that keeps the result copies it.
+  std::error_code ignored;
+  std::filesystem::remove(file.full(), ignored);
+}
+
+void ResultHook::spawn_and_wait(const std::filesystem::path& result_file) {
   std::vector<std::string> args = command_;
   args.push_back(result_file.string());
   std::vector<char*> argv;

@@ -1,7 +1,10 @@
-// The fleet hook: after every stored fit, `on_result` (a program and its arguments, no shell)
-// runs with the result file's path appended, so a station can push results to its database or
-// MES. It runs on a thread of its own, one run at a time, killed at its timeout: a slow or
-// hanging hook never holds up collection or an HTTP worker. Failures are logged and counted.
+// The fleet hook: after every stored fit and verification, `on_result` (a program and its
+// arguments, no shell) runs with the path of a file of that one result appended, so a station
+// can push results to its database or MES. Each run gets a file of its own, written just before
+// the run and removed after it: runs queued behind a slow hook still see their own result, not
+// the session's newest. It runs on a thread of its own, one run at a time, killed at its
+// timeout: a slow or hanging hook never holds up collection or an HTTP worker. Failures are
+// logged and counted.
 #pragma once
 
 #include <chrono>
@@ -26,25 +29,35 @@ struct ResultHookFigures {
 
 class ResultHook {
  public:
-  // `command`: the program and its arguments (split on whitespace by the caller's config).
-  ResultHook(std::vector<std::string> command, std::chrono::milliseconds timeout);
+  // `command`: the program and its arguments (split on whitespace by the caller's config);
+  // `state_dir`: the run files go in its "on-result" directory.
+  ResultHook(std::vector<std::string> command, std::chrono::milliseconds timeout,
+             std::filesystem::path state_dir);
   ~ResultHook();  // finishes (or kills at its timeout) the current run, drops the rest
   ResultHook(const ResultHook&) = delete;
   ResultHook& operator=(const ResultHook&) = delete;
 
-  // Queues one run with `result_file` as the last argument; never waits.
-  void submit(const std::filesystem::path& result_file);
+  // Queues one run; `content` is written as on-result/<name> and that path is the run's last
+  // argument. Never waits.
+  void submit(std::string name, std::string content);
   ResultHookFigures figures();
 
  private:
+  struct Run {
+    std::string name;     // file name in on-result/, unique per result ("<result_seq>.json")
+    std::string content;  // the file's bytes
+  };
   void worker();
-  void run_once(const std::filesystem::path& result_file);
+  void run_once(const Run& run);
+  // The program on `result_file`; returns once it has exited or been killed.
+  void spawn_and_wait(const std::filesystem::path& result_file);
 
   const std::vector<std::string> command_;
   const std::chrono::milliseconds timeout_;
+  const std::filesystem::path state_dir_;
   std::mutex mutex_;
   std::condition_variable wake_;
-  std::deque<std::filesystem::path> queue_;
+  std::deque<Run> queue_;
   bool stopping_ = false;
   ResultHookFigures figures_;
   std::thread thread_;

@@ -307,7 +307,7 @@ std::uint64_t metric_value(const DaemonProcess& daemon, const std::string& name)
 }
 }  // namespace
 
-TEST_F(Rig, TheHookRunsOncePerResultWithTheResultFile) {
+TEST_F(Rig, TheHookRunsOncePerResultWithAFileOfThatResultRemovedAfterTheRun) {
   const fs::path hook = dir_.path() / "hook.sh", seen = dir_.path() / "seen.txt";
   write_text(hook, "#!/bin/sh\necho \"$1 $2\" >> " + seen.string() + "\n");
   fs::permissions(hook, fs::perms::owner_all);
@@ -317,7 +317,7 @@ TEST_F(Rig, TheHookRunsOncePerResultWithTheResultFile) {
   DaemonProcess daemon(c);
   daemon.start();
   ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
-  const std::string id = collect(daemon, 1500);
+  collect(daemon, 1500);
   ASSERT_EQ(daemon.post("/fit").status, 200);
   ASSERT_EQ(daemon.post("/fit").status, 200);
   ASSERT_TRUE(
@@ -328,9 +328,48 @@ TEST_F(Rig, TheHookRunsOncePerResultWithTheResultFile) {
         return std::count(text.begin(), text.end(), '\n') == 2;
       },
       30s));
-  const fs::path result = daemon.state_dir() / "sessions" / id / "result.json";
-  EXPECT_EQ(read_text(seen),
-            "--station=3 " + result.string() + "\n--station=3 " + result.string() + "\n");
+  const fs::path dir = daemon.state_dir() / "on-result";
+  EXPECT_EQ(read_text(seen), "--station=3 " + (dir / "1.json").string() + "\n--station=3 " +
+                                 (dir / "2.json").string() + "\n");
+  EXPECT_TRUE(wait_until([&] { return !fs::exists(dir / "2.json"); }, 30s));
+  EXPECT_FALSE(fs::exists(dir / "1.json"));
+  EXPECT_EQ(metric_value(daemon, "magcal_result_hook_failures_total"), 0u);
+}
+
+TEST_F(Rig, ASlowHookSeesEachQuickFitOfItsOwnInOrder) {
+  // The hook holds its first run until the test has made every fit, then copies each file it
+  // is given: a file shared by the runs would show the newest fit to all of them.
+  const fs::path hook = dir_.path() / "hook.sh", go = dir_.path() / "go", out = dir_.path() / "out";
+  fs::create_directories(out);
+  write_text(hook, "#!/bin/sh\nwhile [ ! -e " + go.string() + " ]; do sleep 0.05; done\n" +
+                       "cp \"$1\" " + out.string() + "/$(ls " + out.string() + " | wc -l).json\n");
+  fs::permissions(hook, fs::perms::owner_all);
+  DaemonConfig c;
+  c.args = {"--device",        "sim:rate=500,seed=33", "--config",
+            config().string(), "--on-result",          hook.string()};
+  DaemonProcess daemon(c);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  const std::string id = collect(daemon, 1500);
+  const std::vector<std::string> models = {"full", "diagonal", "offset"};
+  for (const auto& model : models)
+    ASSERT_EQ(daemon.post("/fit", R"({"model": ")" + model + R"("})").status, 200);
+  write_text(go, "");
+  ASSERT_TRUE(wait_until(
+      [&] {
+        return metric_value(daemon, "magcal_result_hook_runs_total") == 3 &&
+               fs::exists(out / "2.json");
+      },
+      60s))
+      << daemon.log_text();
+  for (std::size_t i = 0; i < models.size(); ++i) {
+    json seen = json::parse(read_text(out / (std::to_string(i) + ".json")));
+    // The result as POST /fit returns it, with its kind and result_seq.
+    EXPECT_EQ(seen["kind"], "fit");
+    EXPECT_EQ(seen["result_seq"], i + 1);
+    EXPECT_EQ(seen["calibration"]["model"], models[i]);
+    EXPECT_EQ(seen["session_id"], id);
+  }
   EXPECT_EQ(metric_value(daemon, "magcal_result_hook_failures_total"), 0u);
 }
 
