@@ -262,7 +262,8 @@ Reply DaemonService::verify(const json& body) {
     verification["acceptance"] = report::evaluate_acceptance(verification, limits);
     ++(verification["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
   }
-  store_.store_verification(snapshot->session_id, verification);
+  const std::uint64_t seq = store_.store_verification(snapshot->session_id, verification);
+  if (seq != 0) hand_to_hook(verification, "verification", seq);
   return json_reply(200, std::move(verification));
 }
 
@@ -437,7 +438,8 @@ std::string DaemonService::metrics() {
   metric("samples_total", "counter", "Samples collected into sessions since start-up.",
          figures.samples_total);
   metric("sessions", "gauge", "Sessions known (history).", figures.sessions);
-  metric("result_seq", "counter", "Fits stored (grows with every fit).", figures.result_seq);
+  metric("result_seq", "counter", "Fits and verifications stored (grows with each).",
+         figures.result_seq);
   metric("storage_ok", "gauge", "1 when the last write to the state dir succeeded.",
          figures.storage_ok ? 1 : 0);
   metric("torn_lines_dropped_total", "counter",

@@ -132,7 +132,7 @@ const std::vector<cli::Option<Options>>& option_table() {
       {{"stale-after", "SECONDS", "2", "no frame for this long marks the device stale"},
        [](Options& o, const std::string& v) { o.stale_after = parse_seconds(v); }},
       {{"on-result", "\"PROGRAM ARGS\"", "",
-        "run PROGRAM ARGS RESULT_FILE after every fit (no shell; absolute path)"},
+        "run PROGRAM ARGS FILE after every fit and verification (no shell; absolute path)"},
        [](Options& o, const std::string& v) { o.on_result = parse_hook_command(v); }},
       {{"on-result-timeout", "SECONDS", "10", "kill the hook after this long"},
        [](Options& o, const std::string& v) { o.on_result_timeout = parse_seconds(v); }},

@@ -1,6 +1,7 @@
-// GET /results?since=SEQ|TIME: the results a collector has not seen yet. A collector keeps the
-// reply's next_since and asks again with it; nothing is lost between two polls, since result_seq
-// only grows (a restart resumes from the largest one on disk).
+// GET /results?since=SEQ|TIME: the fits and verifications a collector has not seen yet, each
+// with its own result_seq from one counter. A collector keeps the reply's next_since and asks
+// again with it; nothing is lost between two polls, since result_seq only grows (a restart
+// resumes from the largest one on disk).
 #include <cctype>
 #include <chrono>
 #include <string>
@@ -59,14 +60,27 @@ web::Reply DaemonService::results(const std::optional<std::string>& since) {
   nlohmann::json list = nlohmann::json::array();
   for (auto& entry : entries) {
     const nlohmann::json& result = entry.result;
-    nlohmann::json verdict = nullptr, pass = nullptr;
-    if (result.contains("quality") && result["quality"].is_object())
-      verdict = result["quality"].value("verdict", nlohmann::json());
+    nlohmann::json pass = nullptr;
     if (result.contains("acceptance") && result["acceptance"].is_object())
       pass = result["acceptance"].value("pass", nlohmann::json());
-    list.push_back({{"session_id", entry.session_id},
+    if (entry.verification) {
+      nlohmann::json source = result.value("calibration_source", nlohmann::json());
+      list.push_back({{"kind", "verification"},
+                      {"session_id", entry.session_id},
+                      {"result_seq", entry.result_seq},
+                      {"verified_at", entry.made_at},
+                      {"acceptance_pass", pass},
+                      {"calibration_source", std::move(source)},
+                      {"verification", std::move(entry.result)}});
+      continue;
+    }
+    nlohmann::json verdict = nullptr;
+    if (result.contains("quality") && result["quality"].is_object())
+      verdict = result["quality"].value("verdict", nlohmann::json());
+    list.push_back({{"kind", "fit"},
+                    {"session_id", entry.session_id},
                     {"result_seq", entry.result_seq},
-                    {"fitted_at", entry.fitted_at},
+                    {"fitted_at", entry.made_at},
                     {"verdict", verdict},
                     {"acceptance_pass", pass},
                     {"result", std::move(entry.result)}});

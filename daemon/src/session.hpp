@@ -98,6 +98,10 @@ class Session {
   std::optional<nlohmann::json> result;  // latest fit of this session (result JSON)
   std::uint64_t result_seq = 0;
   std::string fitted_at;
+  // Latest verification of this session's samples (POST /verify), its own result_seq.
+  std::optional<nlohmann::json> verification;
+  std::uint64_t verification_seq = 0;
+  std::string verified_at;
 
  private:
   bool duration_reached(Clock::time_point now) const;

@@ -412,11 +412,16 @@ std::vector<SessionStore::ResultEntry> SessionStore::results_since(
   std::vector<ResultEntry> entries;
   std::lock_guard lock(mutex_);
   latest_seq = result_seq_;
+  // fitted_at and verified_at are always "YYYY-MM-DDTHH:MM:SSZ" (utc_iso8601), so text order
+  // is time order.
+  const auto newer = [&](std::uint64_t seq, const std::string& at) {
+    return since_time ? at > *since_time : seq > since_seq;
+  };
   for (const auto& s : sessions_) {
-    if (!s->result) continue;
-    // fitted_at is always "YYYY-MM-DDTHH:MM:SSZ" (utc_iso8601), so text order is time order.
-    const bool newer = since_time ? s->fitted_at > *since_time : s->result_seq > since_seq;
-    if (newer) entries.push_back({s->id, s->result_seq, s->fitted_at, *s->result});
+    if (s->result && newer(s->result_seq, s->fitted_at))
+      entries.push_back({false, s->id, s->result_seq, s->fitted_at, *s->result});
+    if (s->verification && newer(s->verification_seq, s->verified_at))
+      entries.push_back({true, s->id, s->verification_seq, s->verified_at, *s->verification});
   }
   std::sort(entries.begin(), entries.end(),
             [](const auto& a, const auto& b) { return a.result_seq < b.result_seq; });
@@ -462,10 +467,26 @@ void SessionStore::adopt_live_coverage(const std::string& session_id,
   changed_locked(*s);
 }
 
-bool SessionStore::store_verification(const std::string& session_id, const json& verification) {
-  return store_document(
-      session_id, StateDir::kVerificationFile,
-      {{"verified_at", utc_iso8601(SystemClock::now())}, {"verification", verification}});
+std::uint64_t SessionStore::store_verification(const std::string& session_id,
+                                               const json& verification) {
+  // The writer's lock around both: two verifications of a session reach the disk in result_seq
+  // order, so the file holds the newest and a restart resumes above it.
+  std::lock_guard writer(write_mutex_);
+  json content;
+  std::uint64_t seq = 0;
+  {
+    std::lock_guard lock(mutex_);
+    Stored* s = find_locked(session_id);
+    if (s == nullptr) return 0;
+    seq = ++result_seq_;
+    s->verification = verification;
+    s->verification_seq = seq;
+    s->verified_at = utc_iso8601(SystemClock::now());
+    content = {
+        {"result_seq", seq}, {"verified_at", s->verified_at}, {"verification", verification}};
+  }
+  store_document(session_id, StateDir::kVerificationFile, content);
+  return seq;
 }
 
 bool SessionStore::store_document(const std::string& session_id, const std::string& name,

@@ -111,13 +111,15 @@ class SessionStore {
   // samples.csv (outside the lock). nullopt for an unknown id or an unreadable file (`error`
   // says which, when given).
   std::optional<FitSnapshot> session_samples(const std::string& id, std::string* error = nullptr);
-  // Results stored after `since_seq` (a result_seq) or, when `since_time` is given, fitted after
-  // that ISO 8601 UTC time, oldest first, at most `limit` of them; see GET /results.
+  // Fits and verifications stored after `since_seq` (a result_seq) or, when `since_time` is
+  // given, made after that ISO 8601 UTC time, oldest first, at most `limit` of them; see GET
+  // /results. Each session has its latest fit and its latest verification.
   struct ResultEntry {
+    bool verification = false;  // else a fit
     std::string session_id;
     std::uint64_t result_seq = 0;
-    std::string fitted_at;
-    nlohmann::json result;
+    std::string made_at;    // fitted_at or verified_at
+    nlohmann::json result;  // the result or verification JSON
   };
   // `latest_seq` gets the newest result_seq when the list was taken (same lock).
   std::vector<ResultEntry> results_since(std::uint64_t since_seq,
@@ -134,9 +136,11 @@ class SessionStore {
                            const Eigen::Matrix3d& K, const Eigen::Vector3d& b,
                            std::size_t samples_fitted);
 
-  // Writes `session_id`'s latest verification (sessions/<id>/verification.json, replaced
-  // atomically). False when the session is gone or the write failed (logged, in /status storage).
-  bool store_verification(const std::string& session_id, const nlohmann::json& verification);
+  // Stores `session_id`'s latest verification with the next result_seq, and writes it
+  // (sessions/<id>/verification.json, replaced atomically; a failed write is logged and in
+  // /status storage). Returns its result_seq, 0 when the session is gone.
+  std::uint64_t store_verification(const std::string& session_id,
+                                   const nlohmann::json& verification);
   // Writes `document` as sessions/<id>/<name> (replaced atomically), as store_verification does.
   bool store_document(const std::string& session_id, const std::string& name,
                       const nlohmann::json& document);

@@ -196,6 +196,23 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
                    set_aside(result_file, into));
     }
   }
+  const fs::path verification_file = directory / kVerificationFile;
+  if (const auto verification_text = storage::read_small_file(verification_file)) {
+    const json stored = json::parse(*verification_text, nullptr, false);
+    if (stored.is_object() && stored.contains("verification") &&
+        stored["verification"].is_object()) {
+      // A file written before verifications had a result_seq is kept but was never a result.
+      if (stored.contains("result_seq") && stored["result_seq"].is_number_unsigned()) {
+        s.verification = stored["verification"];
+        s.verification_seq = stored["result_seq"].get<std::uint64_t>();
+        s.verified_at = string_field(stored, "verified_at");
+        into.result_seq = std::max(into.result_seq, s.verification_seq);
+      }
+    } else {
+      log::warning("state dir: " + verification_file.string() + " is damaged; set aside as " +
+                   set_aside(verification_file, into));
+    }
+  }
   if (s.number < kCounterCeiling)
     into.next_session_number = std::max(into.next_session_number, s.number + 1);
   into.sessions.push_back(std::move(entry));

@@ -6,9 +6,11 @@
 // Layout (--state-dir):
 //   sessions/<id>/session.json   the session object plus its limits (replaced atomically)
 //   sessions/<id>/samples.csv    "x,y,z" header, one sample a line, appended, fdatasync'd <= 0.5 s
-//   sessions/<id>/result.json    that session's latest fit {result_seq, fitted_at, result}
+//   sessions/<id>/result.json    that session's latest fit {result_seq, fitted_at, verdict, result}
 //   sessions/<id>/verification.json  its latest verification (POST /verify) against a calibration
+//                                {result_seq, verified_at, verification}
 //   latest_result.json           the newest fit of any session {session_id, ..., result}
+//   on-result/<result_seq>.json  a run file of the on-result hook (ResultHook; not read here)
 // Damaged files are renamed "<name>.corrupt-<time>", logged and listed in /status.
 #pragma once
 

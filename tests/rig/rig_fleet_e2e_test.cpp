@@ -84,6 +84,7 @@ TEST_F(Fleet, ACollectorPollingResultsSinceSeesEachResultOnceAcrossARestart) {
     const json one = d->get("/results?since=0").json();
     ASSERT_EQ(one["results"].size(), 1u) << one.dump(2);
     const json& entry = one["results"][0];
+    EXPECT_EQ(entry["kind"], "fit");
     EXPECT_EQ(entry["session_id"], first);
     EXPECT_EQ(entry["result_seq"], 1);
     EXPECT_TRUE(entry["acceptance_pass"]) << entry.dump(2);
@@ -125,6 +126,66 @@ TEST_F(Fleet, ACollectorPollingResultsSinceSeesEachResultOnceAcrossARestart) {
   ASSERT_EQ(d->post("/fit").status, 200);
   const json third = d->get("/results?since=2").json();
   ASSERT_EQ(third["results"].size(), 1u);
+  EXPECT_EQ(third["results"][0]["result_seq"], 3);
+}
+
+TEST_F(Fleet, AVerificationIsAResultOfItsOwnForTheCollectorAndTheHookAcrossARestart) {
+  const fs::path hook = dir_.path() / "hook.sh", out = dir_.path() / "out";
+  fs::create_directories(out);
+  write_text(hook,
+             "#!/bin/sh\ncp \"$1\" " + out.string() + "/$(ls " + out.string() + " | wc -l).json\n");
+  fs::permissions(hook, fs::perms::owner_all);
+  fs::create_directories(state());
+  const auto with_hook = [&](const std::string& device) {
+    DaemonConfig c;
+    c.args = {"--device", device, "--config", config().string(), "--on-result", hook.string()};
+    c.state_dir = state();
+    auto d = std::make_unique<DaemonProcess>(c);
+    d->start();
+    EXPECT_TRUE(d->wait_healthy()) << d->log_text();
+    return d;
+  };
+  std::string calibrated, rotation;
+  {
+    auto d = with_hook("sim:rate=500,seed=47");
+    calibrated = collect(*d, 2000);
+    ASSERT_EQ(d->post("/fit").status, 200);
+    rotation = collect(*d, 2000);
+    const auto v = d->post("/verify", R"({"calibration": ")" + calibrated + R"("})");
+    ASSERT_EQ(v.status, 200) << v.body;
+    const json fresh = d->get("/results?since=1").json();
+    ASSERT_EQ(fresh["results"].size(), 1u) << fresh.dump(2);
+    const json& entry = fresh["results"][0];
+    EXPECT_EQ(entry["kind"], "verification");
+    EXPECT_EQ(entry["session_id"], rotation);
+    EXPECT_EQ(entry["result_seq"], 2);
+    EXPECT_TRUE(entry["verified_at"].is_string());
+    EXPECT_EQ(entry["acceptance_pass"], v.json()["acceptance"]["pass"]);
+    EXPECT_TRUE(entry["acceptance_pass"].is_boolean());
+    EXPECT_EQ(entry["calibration_source"]["session_id"], calibrated);
+    EXPECT_EQ(entry["verification"], v.json());
+    EXPECT_EQ(fresh["next_since"], 2);
+    EXPECT_EQ(d->get("/results").json()["results"][0]["kind"], "fit");
+    ASSERT_TRUE(wait_until([&] { return fs::exists(out / "1.json"); }, 30s)) << d->log_text();
+    json seen = json::parse(read_text(out / "1.json"));
+    EXPECT_EQ(seen["kind"], "verification");
+    EXPECT_EQ(seen["result_seq"], 2);
+    EXPECT_EQ(seen["calibration_source"]["session_id"], calibrated);
+    EXPECT_NE(d->get("/metrics").body.find("\nmagcal_result_hook_runs_total 2\n"),
+              std::string::npos);
+  }
+  // After a restart the verification is still the second result, and the count goes on.
+  auto d = with_hook("sim:rate=500,seed=48");
+  const json all = d->get("/results?since=0").json();
+  ASSERT_EQ(all["results"].size(), 2u) << all.dump(2);
+  EXPECT_EQ(all["results"][0]["kind"], "fit");
+  EXPECT_EQ(all["results"][1]["kind"], "verification");
+  EXPECT_EQ(all["results"][1]["result_seq"], 2);
+  EXPECT_EQ(all["next_since"], 2);
+  ASSERT_EQ(d->post("/verify", R"({"calibration": "latest"})").status, 200);
+  const json third = d->get("/results?since=2").json();
+  ASSERT_EQ(third["results"].size(), 1u) << third.dump(2);
+  EXPECT_EQ(third["results"][0]["kind"], "verification");
   EXPECT_EQ(third["results"][0]["result_seq"], 3);
 }
 
