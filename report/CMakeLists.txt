@@ -6,6 +6,6 @@ add_library(magcal_report STATIC
   src/verification_json.cpp)
 target_include_directories(magcal_report PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(magcal_report
-  PUBLIC magcal_fit nlohmann_json::nlohmann_json
+  PUBLIC magcal_fit magcal_units nlohmann_json::nlohmann_json
   PRIVATE magcal_warnings)
 target_link_libraries(magcal_report PRIVATE magcal_version)

@@ -7,6 +7,8 @@
 #include <cmath>
 #include <sstream>
 
+#include "magcal/units.hpp"
+
 namespace magcal::report {
 namespace {
 
@@ -45,7 +47,21 @@ Reading verification_center(const json& result) {
   return {std::sqrt(sum), {}};
 }
 
-Reading largest_b_stddev(const json& result) {
+// How many µT one of the result's units is: a limit in µT keeps its meaning whatever unit the
+// result was fitted in. A value with a reason for counts or an unknown unit.
+Reading ut_per_result_unit(const json& result) {
+  const std::string name = result.value("units", std::string("unknown"));
+  const std::optional<Unit> unit = parse_unit(name);
+  const std::optional<double> factor =
+      unit ? conversion_factor(*unit, Unit::microtesla) : std::nullopt;
+  if (!factor)
+    return {std::nullopt,
+            "the result is in " + name + ", which cannot be converted to µT (fit with --units)"};
+  return {*factor, {}};
+}
+
+// The largest |b_stddev| component, in µT.
+Reading largest_b_stddev_ut(const json& result) {
   const json* b = find(result, {"calibration", "b_stddev"});
   if (b == nullptr || !b->is_array() || b->size() != 3) return {std::nullopt, "not in the result"};
   double largest = 0;
@@ -53,7 +69,9 @@ Reading largest_b_stddev(const json& result) {
     if (!s.is_number()) return {std::nullopt, "not in the result"};
     largest = std::max(largest, std::abs(s.get<double>()));
   }
-  return {largest, {}};
+  const Reading ut = ut_per_result_unit(result);
+  if (!ut.value) return ut;
+  return {largest * *ut.value, {}};
 }
 
 // The field magnitude the samples show, in µT: the raw field radius scaled by how far the
@@ -65,50 +83,51 @@ Reading field_ut(const json& result) {
   const Reading target = number_at(result, {"calibration", "target_field"});
   if (!radius.value || !field.value || !target.value || *target.value <= 0)
     return {std::nullopt, "not in the result"};
-  const std::string units = result.value("units", std::string("unknown"));
-  // 1 gauss = 100 µT; 1 mG = 0.1 µT.
-  double ut_per_unit = 0;
-  if (units == "uT") ut_per_unit = 1;
-  if (units == "gauss") ut_per_unit = 100;
-  if (units == "mG") ut_per_unit = 0.1;
-  if (ut_per_unit == 0)
-    return {std::nullopt,
-            "the result is in " + units + ", which cannot be converted to µT (fit with --units)"};
-  return {*field.value * *radius.value / *target.value * ut_per_unit, {}};
+  const Reading ut = ut_per_result_unit(result);
+  if (!ut.value) return ut;
+  return {*field.value * *radius.value / *target.value * *ut.value, {}};
 }
 
 enum class Compare { at_most, at_least };
 
+// The units a check's limit and value are in, as its output row names them.
+constexpr const char* kCalibrated = "calibrated";  // of the target field (1 unless `field`)
+constexpr const char* kFraction = "fraction";      // 0..1
+constexpr const char* kMicrotesla = "uT";          // converted from the result's unit
+
 // One row per check: its name (the key in every input and the name in the output), the limit it
-// reads and how the result's value is found and compared.
+// reads, the unit of both, and how the result's value is found and compared.
 struct NumericCheck {
   const char* name;
   std::optional<double> AcceptanceLimits::*limit;
+  const char* unit;
   Compare compare;
   Reading (*read)(const json& result);
 };
 
 const NumericCheck kAcceptanceChecks[] = {
-    {"radius_std_max", &AcceptanceLimits::radius_std_max, Compare::at_most,
+    {"radius_std_max", &AcceptanceLimits::radius_std_max, kCalibrated, Compare::at_most,
      [](const json& r) {
        return number_at(r, {"verification", "radius_std"});
      }},
-    {"center_max", &AcceptanceLimits::center_max, Compare::at_most, verification_center},
-    {"radius_min", &AcceptanceLimits::radius_min, Compare::at_least,
+    {"center_max", &AcceptanceLimits::center_max, kCalibrated, Compare::at_most,
+     verification_center},
+    {"radius_min", &AcceptanceLimits::radius_min, kCalibrated, Compare::at_least,
      [](const json& r) {
        return number_at(r, {"verification", "radius"});
      }},
-    {"radius_max", &AcceptanceLimits::radius_max, Compare::at_most,
+    {"radius_max", &AcceptanceLimits::radius_max, kCalibrated, Compare::at_most,
      [](const json& r) {
        return number_at(r, {"verification", "radius"});
      }},
-    {"coverage_min", &AcceptanceLimits::coverage_min, Compare::at_least,
+    {"coverage_min", &AcceptanceLimits::coverage_min, kFraction, Compare::at_least,
      [](const json& r) {
        return number_at(r, {"coverage", "fraction"});
      }},
-    {"b_stddev_max", &AcceptanceLimits::b_stddev_max, Compare::at_most, largest_b_stddev},
-    {"field_ut_min", &AcceptanceLimits::field_ut_min, Compare::at_least, field_ut},
-    {"field_ut_max", &AcceptanceLimits::field_ut_max, Compare::at_most, field_ut},
+    {"b_stddev_max", &AcceptanceLimits::b_stddev_max, kMicrotesla, Compare::at_most,
+     largest_b_stddev_ut},
+    {"field_ut_min", &AcceptanceLimits::field_ut_min, kMicrotesla, Compare::at_least, field_ut},
+    {"field_ut_max", &AcceptanceLimits::field_ut_max, kMicrotesla, Compare::at_most, field_ut},
 };
 // The one non-numeric check, listed after the table.
 constexpr const char* kVerdictsCheck = "verdicts";
@@ -290,7 +309,7 @@ json evaluate_acceptance(const json& result, const AcceptanceLimits& limits) {
       reading.value.reset();
       reading.reason = "not a finite number";
     }
-    json row = {{"name", check.name}, {"limit", *limit}};
+    json row = {{"name", check.name}, {"limit", *limit}, {"unit", check.unit}};
     bool pass = false;
     if (reading.value) {
       row["value"] = *reading.value;
@@ -307,7 +326,7 @@ json evaluate_acceptance(const json& result, const AcceptanceLimits& limits) {
   // A verification has no verdict of its own (its calibration's verdict was judged at the fit).
   if (limits.verdicts) {
     if (const json* verdict = find(result, {"quality", "verdict"})) {
-      json row = {{"name", kVerdictsCheck}, {"limit", *limits.verdicts}};
+      json row = {{"name", kVerdictsCheck}, {"limit", *limits.verdicts}, {"unit", nullptr}};
       bool pass = false;
       if (verdict->is_string()) {
         row["value"] = *verdict;

@@ -3,6 +3,7 @@
 // exports' query parameters, over real HTTP with the real binary reading a real pty.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <string>
@@ -185,3 +186,35 @@ TEST(DaemonUnits, TheSimulatorAtItsDefaultsReadsAnEarthLikeFieldOnBothChips) {
 }
 
 }  // namespace
+
+TEST(DaemonUnits, BStddevMaxMeansTheSameLimitInMicroteslaWhateverTheFitsUnit) {
+  DaemonConfig c;
+  c.args = {"--device", "sim:rate=500,seed=51"};
+  DaemonProcess daemon(c);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  ASSERT_EQ(daemon.post("/start", R"({"max_samples": 1500})").status, 201);
+  ASSERT_TRUE(wait_until([&] { return daemon.status().value("state", "") == "stopped"; }, 90s));
+  const auto plain = daemon.post("/fit", R"({"model": "full"})");
+  ASSERT_EQ(plain.status, 200) << plain.body;
+  const json b_stddev = plain.json()["calibration"]["b_stddev"];
+  double largest_ut = 0;
+  for (const json& s : b_stddev)
+    largest_ut = std::max(largest_ut, std::abs(s.get<double>()));
+  ASSERT_GT(largest_ut, 0);
+  // Half and twice the uT figure: the verdict of each limit must not depend on the unit.
+  for (const double factor : {0.5, 2.0}) {
+    for (const char* units : {"uT", "mG", "gauss"}) {
+      const json body = {{"model", "full"},
+                         {"units", units},
+                         {"acceptance", {{"b_stddev_max", factor * largest_ut}}}};
+      const auto fitted = daemon.post("/fit", body.dump());
+      ASSERT_EQ(fitted.status, 200) << fitted.body;
+      const json check = fitted.json()["acceptance"]["checks"][0];
+      EXPECT_EQ(check["name"], "b_stddev_max");
+      EXPECT_EQ(check["unit"], "uT") << units;
+      EXPECT_NEAR(check["value"].get<double>(), largest_ut, 1e-6 * largest_ut) << units;
+      EXPECT_EQ(check["pass"], factor > 1) << units << " " << check.dump();
+    }
+  }
+}

@@ -2,6 +2,8 @@
 // pass can be compared with a number worked out here.
 #include <gtest/gtest.h>
 
+#include <map>
+
 #include "magcal/report/acceptance.hpp"
 
 using magcal::report::AcceptanceError;
@@ -75,6 +77,48 @@ TEST(Acceptance, FieldInMicroteslaFollowsTheResultUnits) {
   EXPECT_TRUE((*check(counts, "field_ut_min"))["value"].is_null());
   EXPECT_NE((*check(counts, "field_ut_min"))["reason"].get<std::string>().find("counts"),
             std::string::npos);
+}
+
+TEST(Acceptance, BStddevIsJudgedInMicroteslaWhateverUnitTheResultIsIn) {
+  // The same limit in a config file means the same hard-iron uncertainty in every unit.
+  AcceptanceLimits limits;
+  limits.b_stddev_max = 0.3;
+  // Largest |b_stddev| 0.4 uT: above 0.3 uT.
+  const json ut = evaluate_acceptance(result(0.01, 1, "good", "uT"), limits);
+  EXPECT_FALSE(ut["pass"]);
+  EXPECT_DOUBLE_EQ((*check(ut, "b_stddev_max"))["value"].get<double>(), 0.4);
+  EXPECT_EQ((*check(ut, "b_stddev_max"))["unit"], "uT");
+  // 0.4 mG = 0.04 uT: passes the same limit.
+  const json mg = evaluate_acceptance(result(0.01, 1, "good", "mG"), limits);
+  EXPECT_TRUE(mg["pass"]);
+  EXPECT_NEAR((*check(mg, "b_stddev_max"))["value"].get<double>(), 0.04, 1e-12);
+  EXPECT_EQ((*check(mg, "b_stddev_max"))["unit"], "uT");
+  // 0.4 G = 40 uT: far above it.
+  const json gauss = evaluate_acceptance(result(0.01, 1, "good", "gauss"), limits);
+  EXPECT_FALSE(gauss["pass"]);
+  EXPECT_NEAR((*check(gauss, "b_stddev_max"))["value"].get<double>(), 40, 1e-9);
+  // Counts have no size in uT: null, failed, with the reason.
+  const json counts = evaluate_acceptance(result(0.01, 1, "good", "counts"), limits);
+  EXPECT_FALSE(counts["pass"]);
+  EXPECT_TRUE((*check(counts, "b_stddev_max"))["value"].is_null());
+  EXPECT_NE((*check(counts, "b_stddev_max"))["reason"].get<std::string>().find("counts"),
+            std::string::npos);
+}
+
+TEST(Acceptance, EveryCheckNamesTheUnitOfItsLimitAndValue) {
+  const AcceptanceLimits limits = magcal::report::parse_acceptance_list(
+      "radius_std_max=0.02,center_max=0.04,radius_min=0.98,radius_max=1.02,coverage_min=0.9,"
+      "b_stddev_max=0.3,field_ut_min=25,field_ut_max=65,verdicts=good");
+  const json a = evaluate_acceptance(result(0.015, 0.85), limits);
+  ASSERT_EQ(a["checks"].size(), 9u);
+  const std::map<std::string, json> expected = {
+      {"radius_std_max", "calibrated"}, {"center_max", "calibrated"}, {"radius_min", "calibrated"},
+      {"radius_max", "calibrated"},     {"coverage_min", "fraction"}, {"b_stddev_max", "uT"},
+      {"field_ut_min", "uT"},           {"field_ut_max", "uT"},       {"verdicts", nullptr}};
+  for (const json& c : a["checks"]) {
+    ASSERT_TRUE(c.contains("unit")) << c.dump();
+    EXPECT_EQ(c["unit"], expected.at(c["name"].get<std::string>())) << c.dump();
+  }
 }
 
 TEST(Acceptance, VerdictsAreAllowedByNameAndSkippedForAVerification) {

@@ -21,7 +21,7 @@ struct AcceptanceLimits {
   std::optional<double> radius_min;      // verification.radius, calibrated units
   std::optional<double> radius_max;      // verification.radius, calibrated units
   std::optional<double> coverage_min;    // coverage.fraction, 0..1
-  std::optional<double> b_stddev_max;    // largest |calibration.b_stddev[i]|, input units
+  std::optional<double> b_stddev_max;    // largest |calibration.b_stddev[i]|, µT
   std::optional<double> field_ut_min;    // field magnitude the samples show, µT
   std::optional<double> field_ut_max;    // field magnitude the samples show, µT
   // Allowed quality.verdict values (fits only: a verification has no verdict of its own).
