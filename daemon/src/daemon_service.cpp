@@ -184,8 +184,7 @@ Reply DaemonService::fit(const json& body) {
   add_session_identity(result, snapshot->session_id);
   const std::uint64_t seq =
       store_.store_result(snapshot->session_id, result, fit::to_string(outcome.result->verdict));
-  if (hook_ != nullptr && seq != 0)
-    hook_->submit(state_dir_ / "sessions" / snapshot->session_id / "result.json");
+  if (seq != 0) hand_to_hook(result, "fit", seq);
   return json_reply(200, std::move(result));
 }
 
@@ -206,9 +205,12 @@ std::optional<Reply> DaemonService::request_acceptance(const json& body,
   return std::nullopt;
 }
 
-void DaemonService::set_result_hook(ResultHook* hook, std::filesystem::path state_dir) {
-  hook_ = hook;
-  state_dir_ = std::move(state_dir);
+void DaemonService::hand_to_hook(const json& document, const char* kind, std::uint64_t result_seq) {
+  if (hook_ == nullptr) return;
+  json file = document;
+  file["kind"] = kind;
+  file["result_seq"] = result_seq;
+  hook_->submit(std::to_string(result_seq) + ".json", file.dump(2) + "\n");
 }
 
 Reply DaemonService::verify(const json& body) {
@@ -260,7 +262,8 @@ Reply DaemonService::verify(const json& body) {
     verification["acceptance"] = report::evaluate_acceptance(verification, limits);
     ++(verification["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
   }
-  store_.store_verification(snapshot->session_id, verification);
+  const std::uint64_t seq = store_.store_verification(snapshot->session_id, verification);
+  if (seq != 0) hand_to_hook(verification, "verification", seq);
   return json_reply(200, std::move(verification));
 }
 
@@ -435,7 +438,8 @@ std::string DaemonService::metrics() {
   metric("samples_total", "counter", "Samples collected into sessions since start-up.",
          figures.samples_total);
   metric("sessions", "gauge", "Sessions known (history).", figures.sessions);
-  metric("result_seq", "counter", "Fits stored (grows with every fit).", figures.result_seq);
+  metric("result_seq", "counter", "Fits and verifications stored (grows with each).",
+         figures.result_seq);
   metric("storage_ok", "gauge", "1 when the last write to the state dir succeeded.",
          figures.storage_ok ? 1 : 0);
   metric("torn_lines_dropped_total", "counter",
