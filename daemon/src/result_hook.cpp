@@ -41,7 +41,24 @@ ResultHook::ResultHook(std::vector<std::string> command, std::chrono::millisecon
     : command_(std::move(command)),
       timeout_(timeout),
       state_dir_(std::move(state_dir)),
-      thread_([this] { worker(); }) {}
+      thread_([this] { worker(); }) {
+  clear_stale_runs();
+}
+
+// A run file left by a daemon that stopped mid-run (kill -9, power loss) belongs to no run: its
+// result stays in the session and in /results, so the file is removed and the cut run named.
+void ResultHook::clear_stale_runs() {
+  const std::filesystem::path dir = state_dir_ / kRunDirectory;
+  std::error_code error;
+  if (!std::filesystem::is_directory(std::filesystem::symlink_status(dir, error))) return;
+  for (const auto& entry : std::filesystem::directory_iterator(dir, error)) {
+    std::error_code entry_error;
+    if (!entry.is_regular_file(entry_error) || entry.is_symlink(entry_error)) continue;
+    std::filesystem::remove(entry.path(), entry_error);
+    log::notice("on_result: the hook's run for " + entry.path().filename().string() +
+                " was cut by a stop of magcald; the result stays in /results");
+  }
+}
 
 ResultHook::~ResultHook() {
   {

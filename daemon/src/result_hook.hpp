@@ -48,6 +48,7 @@ class ResultHook {
     std::string content;  // the file's bytes
   };
   void worker();
+  void clear_stale_runs();
   void run_once(const Run& run);
   // The program on `result_file`; returns once it has exited or been killed.
   void spawn_and_wait(const std::filesystem::path& result_file);

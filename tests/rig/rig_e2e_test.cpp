@@ -338,6 +338,26 @@ TEST_F(Rig, TheHookRunsOncePerResultWithAFileOfThatResultRemovedAfterTheRun) {
   EXPECT_EQ(metric_value(daemon, "magcal_result_hook_failures_total"), 0u);
 }
 
+TEST_F(Rig, ARunFileLeftByAStoppedDaemonIsRemovedAtStartAndTheCutRunNamed) {
+  const fs::path hook = dir_.path() / "hook.sh", state = dir_.path() / "state";
+  write_text(hook, "#!/bin/sh\nexit 0\n");
+  fs::permissions(hook, fs::perms::owner_all);
+  fs::create_directories(state / "on-result");
+  write_text(state / "on-result" / "7.json", "{\"kind\": \"fit\", \"result_seq\": 7}\n");
+  fs::create_directory(state / "on-result" / "not-a-run");  // only files are run files
+  DaemonConfig c;
+  c.state_dir = state;
+  c.args = {"--device",        "sim:rate=500,seed=35", "--config",
+            config().string(), "--on-result",          hook.string()};
+  DaemonProcess daemon(c);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  EXPECT_FALSE(fs::exists(state / "on-result" / "7.json"));
+  EXPECT_TRUE(fs::is_directory(state / "on-result" / "not-a-run"));
+  EXPECT_NE(daemon.log_text().find("the hook's run for 7.json was cut"), std::string::npos)
+      << daemon.log_text();
+}
+
 TEST_F(Rig, ASlowHookSeesEachQuickFitOfItsOwnInOrder) {
   // The hook holds its first run until the test has made every fit, then copies each file it
   // is given: a file shared by the runs would show the newest fit to all of them.
