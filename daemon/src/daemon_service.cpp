@@ -10,6 +10,7 @@
 #include "magcal/fit/verify.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
+#include "magcal/units.hpp"
 #include "magcal/web/prometheus.hpp"
 #include "storage.hpp"
 
@@ -355,8 +356,9 @@ Reply DaemonService::samples(std::size_t from) {
   // samples are for the next request, from X-Magcal-Samples-Next on.
   const std::size_t end = extent->samples;
   // The header names the unit: "x_uT,y_uT,z_uT" (the stored samples.csv keeps "x,y,z").
-  const std::string unit = to_string(device_.sample_units());
-  std::string header = "x_" + unit + ",y_" + unit + ",z_" + unit + "\n";
+  const Unit unit = device_.sample_units();
+  std::string header = axis_column_name(0, unit) + "," + axis_column_name(1, unit) + "," +
+                       axis_column_name(2, unit) + "\n";
   Reply reply;
   reply.content_type = "text/csv; charset=utf-8";
   reply.headers = {{"X-Magcal-Session", extent->session_id},

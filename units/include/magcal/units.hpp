@@ -66,6 +66,26 @@ inline std::optional<Unit> parse_unit(std::string_view text) {
   return std::nullopt;
 }
 
+// The name of a column of samples of axis 0..2 (x, y, z) in `unit`, as magcald's GET /samples
+// writes it and `magcal fit` reads it: "x_uT", "y_gauss", "z_mG", "x_counts".
+inline std::string axis_column_name(int axis, Unit unit) {
+  return std::string(1, "xyz"[axis % 3]) + "_" + to_string(unit);
+}
+
+struct AxisColumn {
+  int axis;  // 0 x, 1 y, 2 z
+  Unit unit;
+};
+
+// The axis and unit of a column named by axis_column_name (exactly, any unit but unknown).
+inline std::optional<AxisColumn> parse_axis_column(std::string_view name) {
+  for (int axis = 0; axis < 3; ++axis)
+    for (const UnitInfo& info : kUnits)
+      if (info.unit != Unit::unknown && name == axis_column_name(axis, info.unit))
+        return AxisColumn{axis, info.unit};
+  return std::nullopt;
+}
+
 // True for uT, gauss and mG: a value in them means the same field whatever the gain.
 inline bool is_physical(Unit unit) {
   return unit_info(unit).per_gauss > 0;
