@@ -5,5 +5,5 @@ target_include_directories(magcal_input PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/inclu
 # zlib: gzip-compressed sample files (read_sample_path).
 find_package(ZLIB REQUIRED)
 target_link_libraries(magcal_input
-  PUBLIC Eigen3::Eigen
+  PUBLIC Eigen3::Eigen magcal_units
   PRIVATE nlohmann_json::nlohmann_json magcal_warnings ZLIB::ZLIB)

@@ -44,7 +44,9 @@ constexpr const char* kFitAbout =
     "first, and decimal commas between blanks (\"1,5 2,5 3,5\") are an error. Lines starting\n"
     "with '#', blank lines, metadata lines before the header (fewer than three numbers) and the\n"
     "header (a line without numbers) are skipped; a header naming magnetometer columns (mx,\n"
-    "mag_x, magX, ...) selects them. Also read: Arduino serial-monitor timestamps\n"
+    "mag_x, magX, ...) selects them; magcald's x_uT,y_uT,z_uT (or _gauss, _mG, _counts, from\n"
+    "GET /samples) also sets the unit, as MotionCal 'Raw:' lines set uT: a --units that\n"
+    "contradicts it is an error. Also read: Arduino serial-monitor timestamps\n"
     "('12:01:02.345 -> '), MotionCal 'Raw:' lines, JSON lines ({\"mx\": ..} or {\"mag\": [..]}),\n"
     "and gzip files (FILE ending in .gz).\n";
 
@@ -241,13 +243,7 @@ int run(int argc, char** argv) {
     std::fprintf(stderr, "magcal fit: %s: warning: %s\n", name.c_str(), warning.c_str());
   }
   fit::FitOptions fit_options = options.fit;
-  if (file.microtesla_samples > 0) {  // the format fixes the unit (MotionCal Raw: lines)
-    if (fit_options.units != report::Units::unknown &&
-        fit_options.units != report::Units::microtesla)
-      throw InputError(name + ": MotionCal Raw: lines carry 0.1 uT, read in uT; --units " +
-                       report::to_string(fit_options.units) + " does not apply (give ut or none)");
-    fit_options.units = report::Units::microtesla;
-  }
+  fit_options.units = sample_units(fit_options.units, file, name);
   std::optional<report::StoredPrior> prior;
   if (!options.prior.empty()) {
     prior = read_prior(options.prior);

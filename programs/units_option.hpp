@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "magcal/cli/option_table.hpp"
+#include "magcal/input/sample_file.hpp"
 #include "magcal/report/report.hpp"
 
 namespace magcal::programs {
@@ -21,6 +22,19 @@ inline void set_sample_units(report::Units& units, const std::string& text) {
     throw std::invalid_argument(std::string("contradicts the unit given before (") +
                                 report::to_string(units) + ")");
   units = *parsed;
+}
+
+// The samples' unit: the one FILE fixes (MotionCal Raw: lines, a header's x_uT,y_uT,z_uT), else
+// --units. A --units that contradicts the file is a usage error naming both; one that agrees is
+// fine.
+inline report::Units sample_units(report::Units given, const input::SampleFile& file,
+                                  const std::string& name) {
+  if (file.unit == report::Units::unknown) return given;
+  if (given != report::Units::unknown && given != file.unit)
+    throw cli::UsageError(std::string("--units ") + report::to_string(given) + " contradicts " +
+                          name + ", in " + report::to_string(file.unit) + ": " + file.unit_source +
+                          " (give --units " + report::to_string(file.unit) + " or none)");
+  return file.unit;
 }
 
 // The two rows for a command whose options keep the unit where `units_of` finds it; `help` is

@@ -127,16 +127,6 @@ VerifyOptions parse_arguments(int argc, char** argv) {
 // or a bent mount moves it by tens of percent. 2 sits well between the two.
 constexpr double kFieldMismatchFactor = 2.0;
 
-// The samples' unit: --units, or uT for MotionCal Raw: lines (as `magcal fit` reads them).
-report::Units sample_units(const VerifyOptions& options, const input::SampleFile& file,
-                           const std::string& name) {
-  if (file.microtesla_samples == 0) return options.units;
-  if (options.units != report::Units::unknown && options.units != report::Units::microtesla)
-    throw InputError(name + ": MotionCal Raw: lines carry 0.1 uT, read in uT; --units " +
-                     report::to_string(options.units) + " does not apply (give uT or none)");
-  return report::Units::microtesla;
-}
-
 // Brings the samples to the calibration's unit when both are known: converted between uT,
 // gauss and mG, an InputError when one of the two is counts (no gain to convert by).
 void to_calibration_units(std::vector<Eigen::Vector3d>& samples, report::Units from,
@@ -190,7 +180,7 @@ int run(int argc, char** argv) {
   const report::Units stored_units =
       report::parse_units(stored.value("units", std::string("unknown")))
           .value_or(report::Units::unknown);
-  to_calibration_units(file.samples, sample_units(options, file, name), stored_units, name,
+  to_calibration_units(file.samples, sample_units(options.units, file, name), stored_units, name,
                        options.calibration);
   const fit::VerificationOutcome outcome =
       fit::verify_calibration(file.samples, calibration.K, calibration.b, calibration.target_field);

@@ -372,6 +372,19 @@ std::optional<std::array<std::size_t, 3>> magnetometer_columns(
   return found;
 }
 
+// The columns magcald's GET /samples names by axis and unit ("x_uT"), the first of each axis.
+std::optional<std::array<std::size_t, 3>> unit_named_columns(
+    const std::vector<std::string>& names) {
+  std::array<std::optional<std::size_t>, 3> found;
+  for (std::size_t i = 0; i < names.size(); ++i) {
+    const auto column = parse_axis_column(names[i]);
+    if (column && !found[static_cast<std::size_t>(column->axis)])
+      found[static_cast<std::size_t>(column->axis)] = i;
+  }
+  if (!found[0] || !found[1] || !found[2]) return std::nullopt;
+  return std::array<std::size_t, 3>{*found[0], *found[1], *found[2]};
+}
+
 // Drops an Arduino IDE serial-monitor timestamp, "12:01:02.345 -> " (its "Show timestamp").
 // "key,value": exactly one comma, with text on both sides.
 bool is_key_value_pair(std::string_view line) {
@@ -618,10 +631,39 @@ class SampleFileReader {
                  std::to_string(file_.sample_count - file_.microtesla_samples) +
                  " data lines of another form, whose unit is not known: one fit needs one unit");
     }
+    if (file_.microtesla_samples > 0) {
+      file_.unit = Unit::microtesla;
+      file_.unit_source = "MotionCal Raw: lines carry 0.1 uT, read in uT";
+    }
+    take_header_unit();
     return std::move(file_);
   }
 
  private:
+  // The unit the header names the fitted columns in ("x_uT,y_uT,z_uT"), when it names one.
+  void take_header_unit() {
+    if (!file_.header || json_keys_) return;
+    const std::vector<std::string>& names = *file_.header;
+    std::array<std::optional<AxisColumn>, 3> named;
+    std::string listed;
+    for (std::size_t i = 0; i < 3; ++i) {
+      if (file_.columns[i] >= names.size()) return;
+      named[i] = parse_axis_column(names[file_.columns[i]]);
+      if (!named[i]) return;  // not all named by unit: the header fixes none
+      listed += (i == 0 ? "" : ", ") + names[file_.columns[i]];
+    }
+    const Unit unit = named[0]->unit;
+    const std::string where = "the header (line " + std::to_string(header_line_) + ")";
+    if (named[1]->unit != unit || named[2]->unit != unit)
+      throw SampleFileError(header_line_, where + " names the fitted columns " + listed +
+                                              " in different units: one fit needs one unit");
+    if (file_.unit != Unit::unknown && file_.unit != unit)
+      throw SampleFileError(header_line_, where + " names the fitted columns " + listed + ", in " +
+                                              to_string(unit) + ", but " + file_.unit_source);
+    file_.unit = unit;
+    file_.unit_source = "its header names the columns " + listed;
+  }
+
   // Samples taken before the reservation is sized: enough lines to know their length.
   static constexpr std::size_t kLinesBeforeReserve = 64;
 
@@ -672,8 +714,14 @@ class SampleFileReader {
     names.reserve(fields_.size());
     for (std::string_view field : fields_) names.emplace_back(field);
     file_.header = names;
+    header_line_ = line_number;
     if (options_.columns.empty()) {
       if (const auto columns = magnetometer_columns(names)) {
+        file_.columns = *columns;
+        columns_known_ = true;
+        return;
+      }
+      if (const auto columns = unit_named_columns(names)) {
         file_.columns = *columns;
         columns_known_ = true;
         return;
@@ -882,8 +930,9 @@ class SampleFileReader {
   std::vector<Eigen::Vector3d> chunk_;  // with a sink: samples not yet handed on
   SampleFile file_;
   ReaderState state_ = ReaderState::expecting_first_line;
-  bool needs_header_ = false;   // some column is given by name
-  bool columns_known_ = false;  // file_.columns holds the columns to read
+  bool needs_header_ = false;    // some column is given by name
+  bool columns_known_ = false;   // file_.columns holds the columns to read
+  std::size_t header_line_ = 0;  // the header's line number, when there is one
   std::vector<std::string_view> fields_;
   std::optional<std::array<JsonPath, 3>> json_keys_;  // chosen on the first JSON object
   std::size_t expected_bytes_ = 0;    // the input's size, until the samples are reserved for it

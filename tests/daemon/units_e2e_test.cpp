@@ -1,6 +1,7 @@
 // magcald's units end to end: binary frames converted by their own gain (also across a gain
-// change mid-session), answers in uT by default, `units` in /fit, --units, and the autopilot
-// exports' query parameters, over real HTTP with the real binary reading a real pty.
+// change mid-session), answers in uT by default, `units` in /fit, --units, the autopilot
+// exports' query parameters, and `magcal fit` reading the unit from GET /samples' header, over
+// real HTTP with the real binaries reading a real pty.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -11,6 +12,8 @@
 #include "daemon_harness.hpp"
 #include "daemon_on.hpp"
 #include "magcal/sim/simulator.hpp"
+#include "magcal/units.hpp"
+#include "process_run.hpp"
 #include "sim_bridge.hpp"
 #include "text_files.hpp"
 
@@ -185,3 +188,53 @@ TEST(DaemonUnits, TheSimulatorAtItsDefaultsReadsAnEarthLikeFieldOnBothChips) {
 }
 
 }  // namespace
+
+// GET /samples names its unit in the header (x_uT,y_uT,z_uT, ...), and `magcal fit` on that CSV
+// fits in that unit without being told: an export needs no --units, an agreeing --units is fine
+// and a contradicting one is a usage error naming both units.
+TEST(DaemonUnits, MagcalFitTakesTheUnitFromTheSamplesHeaderInEachUnit) {
+  for (const magcal::Unit unit : {magcal::Unit::microtesla, magcal::Unit::gauss,
+                                  magcal::Unit::milligauss, magcal::Unit::counts}) {
+    const std::string name = magcal::to_string(unit);
+    SCOPED_TRACE(name);
+    PtyPair pty;
+    auto daemon = daemon_on(pty.slave_path(), {"--units", name});
+    ASSERT_EQ(daemon->post("/start").status, 201);
+    pty.write(frames(2, 600, 7));
+    ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 20s));
+    ASSERT_EQ(daemon->post("/stop").status, 200);
+    const auto samples = daemon->get("/samples");
+    ASSERT_EQ(samples.status, 200);
+    const std::string header = magcal::axis_column_name(0, unit) + "," +
+                               magcal::axis_column_name(1, unit) + "," +
+                               magcal::axis_column_name(2, unit) + "\n";
+    EXPECT_EQ(samples.body.rfind(header, 0), 0u) << samples.body.substr(0, 40);
+    TempDir scratch("magcal-units-fit");
+    const std::string csv = (scratch.path() / "s1.csv").string();
+    write_text(csv, samples.body);
+
+    const auto fit = [&](std::vector<std::string> args) {
+      args.insert(args.begin(), {MAGCAL_PATH, "fit"});
+      args.push_back(csv);
+      return run(args, scratch.path());
+    };
+    const RunResult plain = fit({});
+    ASSERT_EQ(plain.exit_code, 0) << plain.err;
+    EXPECT_EQ(json::parse(plain.out)["units"], name);
+    EXPECT_EQ(fit({"--units", name}).exit_code, 0);
+    const std::string other = unit == magcal::Unit::gauss ? "mG" : "gauss";
+    const RunResult contradicted = fit({"--input-units", other});
+    EXPECT_EQ(contradicted.exit_code, 2);
+    EXPECT_NE(contradicted.err.find("--units " + other + " contradicts " + csv + ", in " + name),
+              std::string::npos)
+        << contradicted.err;
+    const RunResult ardupilot = fit({"--format", "ardupilot"});
+    if (magcal::is_physical(unit)) {
+      EXPECT_EQ(ardupilot.exit_code, 0) << ardupilot.err;
+      EXPECT_NE(ardupilot.out.find("input units " + name), std::string::npos) << ardupilot.out;
+    } else {  // counts have no fixed size in mG: refused, and for that reason
+      EXPECT_EQ(ardupilot.exit_code, 1);
+      EXPECT_NE(ardupilot.err.find("counts"), std::string::npos) << ardupilot.err;
+    }
+  }
+}

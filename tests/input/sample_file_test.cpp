@@ -486,6 +486,42 @@ TEST(SampleFile, ReadsArduinoSerialMonitorCopiesAndMotionCalRawLines) {
   EXPECT_EQ(read(cases[4].text, cases[4].columns).microtesla_samples, 0U);
 }
 
+// The header magcald's GET /samples writes (x_uT,y_uT,z_uT, ...; axis_column_name) names the
+// samples' unit, as Raw: lines do; other headers name none.
+TEST(SampleFile, AHeaderNamingTheColumnsByUnitSetsTheSamplesUnit) {
+  for (const UnitInfo& info : kUnits) {
+    if (info.unit == Unit::unknown) continue;
+    const std::string x = axis_column_name(0, info.unit);
+    const std::string y = axis_column_name(1, info.unit);
+    const std::string z = axis_column_name(2, info.unit);
+    const SampleFile plain = read(x + "," + y + "," + z + "\n1,2,3\n4,5,6\n");
+    EXPECT_EQ(plain.unit, info.unit) << x;
+    EXPECT_EQ(plain.unit_source, "its header names the columns " + x + ", " + y + ", " + z);
+    EXPECT_EQ(plain.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}, {4, 5, 6}}));
+    // Without magnetometer names, the unit-named columns are the fitted ones.
+    const SampleFile later = read("t," + z + "," + x + "," + y + "\n9,3,1,2\n");
+    EXPECT_EQ(later.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}})) << x;
+    EXPECT_EQ(later.unit, info.unit) << x;
+    // Columns chosen otherwise: the header says nothing of their unit.
+    EXPECT_EQ(read("t," + x + "," + y + "," + z + "\n9,1,2,3\n", {"1", "2", "3"}).unit,
+              Unit::unknown);
+  }
+  for (const char* text : {"x,y,z\n1,2,3\n", "mx,my,mz\n1,2,3\n", "x_uT,y_uT,z\n1,2,3\n", "1,2,3\n",
+                           "x_ut,y_ut,z_ut\n1,2,3\n"}) {
+    EXPECT_EQ(read(text).unit, Unit::unknown) << text;
+  }
+  EXPECT_EQ(read("Raw:1,2,3,4,5,6,7,8,9\n").unit, Unit::microtesla);
+  try {
+    read("x_uT,y_mG,z_uT\n1,2,3\n", {}, true);
+    FAIL() << "read columns in two units";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(error.line(), 1U);
+    EXPECT_NE(std::string(error.what()).find("x_uT, y_mG, z_uT in different units"),
+              std::string::npos)
+        << error.what();
+  }
+}
+
 // Raw: lines are 0.1 uT, plain lines of no known unit: one fit cannot take both.
 TEST(SampleFile, AFileMixingMotionCalRawAndPlainLinesIsRefused) {
   try {

@@ -17,6 +17,8 @@
 
 #include <Eigen/Core>
 
+#include "magcal/units.hpp"
+
 namespace magcal::input {
 
 struct SampleFileOptions {
@@ -40,6 +42,10 @@ struct SampleFile {
   // Samples whose unit the format fixes, read in uT: MotionCal Raw: lines (fields of 0.1 uT)
   // read by their default columns. Either 0 or all of them: a file that mixes is an error.
   std::size_t microtesla_samples = 0;
+  // The samples' unit when the file fixes it (MotionCal Raw: lines, or a header naming the fitted
+  // columns x_uT,y_uT,z_uT as magcald's GET /samples writes them), and what fixed it.
+  Unit unit = Unit::unknown;
+  std::string unit_source;  // e.g. "its header names the columns x_uT, y_uT, z_uT"
 };
 
 // Error with the 1-based line number it concerns (0 when not about one line).
@@ -72,6 +78,10 @@ class SampleFileError : public std::runtime_error {
 //   magX, Mx, MagX, compass_x, ...; see is_magnetometer_name), else the first three fields that
 //   are numbers on the first data line. A warning when a fitted column is named like another
 //   sensor's (ax, gyro_x, ...).
+// - A header naming the fitted columns x_U, y_U, z_U with one unit U of magcal/units.hpp ("uT",
+//   "gauss", "mG", "counts": axis_column_name, the names magcald's GET /samples writes) fixes
+//   the samples' unit (SampleFile::unit); without magnetometer names such columns are the
+//   default ones. Fitted columns named with different units are an error even with skip_bad.
 // - An Arduino serial-monitor timestamp "12:01:02.345 -> " before a line is dropped. A line
 //   "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" (the PJRC MotionCal serial format) is a sample of its
 //   fields 7-9, and malformed unless it has those 9 fields. Those fields are 0.1 uT: the
