@@ -326,6 +326,8 @@ json DaemonService::status() {
       {"state", std::move(store["state"])},
       {"version", MAGCAL_VERSION},
       {"uptime_s", std::round(uptime * 10) / 10},
+      // The unit of /samples, /fit's default and the live fit: the page labels its units by it.
+      {"units", to_string(device_.sample_units())},
       {"device",
        {{"path", device.path},
         {"connected", device.connected},

@@ -199,6 +199,7 @@ TEST(DaemonUnits, MagcalFitTakesTheUnitFromTheSamplesHeaderInEachUnit) {
     SCOPED_TRACE(name);
     PtyPair pty;
     auto daemon = daemon_on(pty.slave_path(), {"--units", name});
+    EXPECT_EQ(daemon->status()["units"], name);
     ASSERT_EQ(daemon->post("/start").status, 201);
     pty.write(frames(2, 600, 7));
     ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 20s));
