@@ -15,6 +15,7 @@
 // Part 3 (restart): the daemon stopped and started again with the page open — everything live is
 // marked stale at once, buttons disabled, retries back off, and all is live again afterwards.
 // Part 4 (cap=45): the guidance names the missing hemisphere in the sensor's terms.
+// Part 6 (--units mG): every unit the page shows is the daemon's, as /status names it.
 // Part 5 (device): the device panel shows GET /device, changes the rate (seen in the frames'
 // rate), is disabled while collecting, and runs the self-test: pass on the healthy simulator, fail
 // with the reason on a stuck axis, 501 on a QMC5883L and 504 from a frozen bridge said plainly;
@@ -799,6 +800,49 @@ async function partGuidance(context) {
   await page.close();
 }
 
+// ------------------------------------------------------------------ part 6: the daemon's unit
+
+// The page's units follow the daemon's (/status units), here --units mG: the fit-units choice
+// names it, the live fit's figures and Earth's range in its field check, the raw plot and the
+// result are in mG, and no text on the page says µT.
+async function partUnits(context) {
+  const { base } = await startDaemon('units', ['--units', 'mG']);
+  check((await apiJson(base, '/status')).units === 'mG', 'units: /status says the daemon\'s unit, mG');
+  const page = await context.newPage();
+  const problems = watchPage(page, 'units');
+  await page.goto(`${base}/`);
+  await waitFor('the live stream', async () => (await data(page, 'body', 'connection')) === 'live');
+  const ownLabel = async () => page.locator('#units option[value=""]').textContent();
+  await waitFor('the fit-units choice to name the daemon\'s unit', async () => (await ownLabel()) === 'daemon\'s (mG)');
+  check(true, `units: the fit-units choice says "${await ownLabel()}"`);
+  const choices = await selectOptions(page, '#units');
+  check(choices.join(',') === ',counts,uT,gauss,mG', `units: every unit can be chosen (${choices.join(',')})`);
+  await page.click('#start');
+  await waitFor('a live fit', async () => (await page.locator('#live-field').count()) > 0, 30000);
+  const facts = await text(page, '#live-facts');
+  check(/\) mG/.test(facts) && !facts.includes('µT'), `units: the live fit's figures are in mG (${facts})`);
+  const fieldCheck = await text(page, '#live-checks tr[data-code="FIELD_OUT_OF_RANGE"] td');
+  check(fieldCheck === 'field vs Earth (220–670 mG)', `units: the field check names Earth's range in mG ("${fieldCheck}")`);
+  await waitFor('the raw plot in mG', async () => /in mG/.test(await page.locator('#raw-3d').getAttribute('aria-label')));
+  check(true, 'units: the raw plot says its samples are in mG');
+  await page.click('#stop');
+  await waitFor('stopped', async () => (await text(page, '#state')) === 'stopped');
+  await page.click('#fit');
+  await waitFor('the result on the page', async () => !(await page.locator('#result').isHidden()));
+  const resultUnits = await text(page, '#result-units');
+  check(resultUnits === 'mG' && (await apiJson(base, '/result')).units === 'mG',
+        `units: the result, fitted in the daemon's unit, says ${resultUnits}`);
+  // Every text the page shows but the choice of units itself.
+  const shown = await page.evaluate(() => {
+    const body = document.body.cloneNode(true);
+    body.querySelector('#units').remove();
+    return body.textContent;
+  });
+  check(!shown.includes('µT'), 'units: no text on the page says µT', shown.match(/.{0,60}µT.{0,20}/)?.[0]);
+  check(problems.length === 0, 'units: no page errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+}
+
 // ------------------------------------------------------------------ part 5: the device panel
 
 // What GET /device says, read by the test itself (the page's panel must show the same).
@@ -1126,6 +1170,7 @@ try {
   await partOpen(context);
   await partRestart(context);
   await partGuidance(context);
+  await partUnits(context);
   await partDevice(context);
   await partToken(context);
 } catch (error) {

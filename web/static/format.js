@@ -21,9 +21,21 @@ export function fmtPm(value, sd) {
   return `${value.toFixed(decimals)} ± ${sd.toFixed(decimals)}`;
 }
 
-// Display names of the JSON's unit spellings (magcal/units.hpp), as an operator reads them.
-const UNIT_NAMES = { uT: 'µT', gauss: 'G', mG: 'mG', counts: 'counts' };
-export const unitName = (units) => UNIT_NAMES[units] || units || '';
+// The JSON's unit spellings (magcal/units.hpp, in its order): the name an operator reads, and
+// how many make one gauss (0: not a field unit). The fit-units choice is built from it.
+const UNITS = {
+  counts: { name: 'counts', perGauss: 0 },
+  uT: { name: 'µT', perGauss: 100 },
+  gauss: { name: 'G', perGauss: 1 },
+  mG: { name: 'mG', perGauss: 1000 },
+};
+export const unitName = (units) => (UNITS[units] ? UNITS[units].name : units || '');
+export const unitSpellings = () => Object.keys(UNITS);
+// A field in µT as a number of `units`; null when `units` is not a field unit.
+export function fromMicrotesla(valueUt, units) {
+  const unit = UNITS[units];
+  return unit && unit.perGauss > 0 ? (valueUt / 100) * unit.perGauss : null;
+}
 
 // The value alone to the precision its ± value carries (as fmtPm), and the ± value to two
 // significant digits; for values shown in one place and their ± in another.

@@ -2,7 +2,7 @@
 // b, the field, σ, every quality figure beside its limit, and "ready to stop" once all pass.
 // Shown only for the session on screen; its K, b calibrate the plotted cloud until a fit of
 // this session's own replaces it (result.js decides which calibration the plots use).
-import { $, escapeHtml, fmt, fmtPm, unitName } from './format.js';
+import { $, escapeHtml, fmt, fmtPm, fromMicrotesla, unitName } from './format.js';
 
 let live = null;  // the status's live_fit when it belongs to the session shown
 
@@ -17,8 +17,22 @@ const CHECKS = {
   WEAK_DETERMINATION: ['uncertainty', (v) => `${(100 * v).toFixed(1)} %`],
   MANY_OUTLIERS: ['outliers', (v) => `${(100 * v).toFixed(1)} %`],
   ILL_CONDITIONED: ['axis ratio', (v) => v.toFixed(2)],
-  FIELD_OUT_OF_RANGE: ['field vs Earth (22–67 µT)', (v) => `${v.toFixed(2)}×`],
+  FIELD_OUT_OF_RANGE: [(units) => `field vs Earth${earthRange(units)}`, (v) => `${v.toFixed(2)}×`],
 };
+
+// Earth's field as the fit holds it (fit/src/verdict.cpp: 22–67 µT), in the live fit's unit.
+const EARTH_UT = [22, 67];
+function earthRange(units) {
+  const [low, high] = EARTH_UT.map((ut) => fromMicrotesla(ut, units));
+  const short = (v) => String(Number(v.toPrecision(2)));  // 0.22, 22, 220: no exponent
+  return low === null ? '' : ` (${short(low)}–${short(high)} ${unitName(units)})`;
+}
+
+// A check's name as an operator reads it; some name a figure in the fit's unit.
+function checkName(code) {
+  const name = (CHECKS[code] || [code])[0];
+  return typeof name === 'function' ? name(live.units) : name;
+}
 
 export function onStatus(status) {
   const session = status.session;
@@ -48,7 +62,7 @@ function render(collecting) {
     $('live-checks').innerHTML = '';
     return;
   }
-  const failing = live.quality.checks.filter((c) => !c.pass).map((c) => (CHECKS[c.code] || [c.code])[0]);
+  const failing = live.quality.checks.filter((c) => !c.pass).map((c) => checkName(c.code));
   ready.textContent = live.ready_to_stop ? `Ready to stop: coverage and quality pass${collecting ? ' — press Stop, then Fit' : ''}.`
                                          : `Keep turning: ${failing.join(', ') || 'not all checks pass'} not there yet.`;
   const unit = unitName(live.units);
@@ -64,7 +78,8 @@ function render(collecting) {
   $('live-checks').innerHTML =
       '<tr><th scope="col">figure</th><th scope="col">now</th><th scope="col">limit</th><th scope="col">status</th></tr>' +
       live.quality.checks.map((check) => {
-        const [name, show] = CHECKS[check.code] || [check.code, (v) => fmt(v, 3)];
+        const show = (CHECKS[check.code] || [check.code, (v) => fmt(v, 3)])[1];
+        const name = checkName(check.code);
         const limit = `${check.smaller_is_worse ? '≥' : '≤'} ${show(check.marginal)}`;
         return `<tr data-code="${escapeHtml(check.code)}" data-pass="${check.pass}"><td>${escapeHtml(name)}</td>` +
                `<td>${show(check.value)}</td><td>${limit}</td><td>${check.pass ? '✓ pass' : '✗ not yet'}</td></tr>`;

@@ -2,7 +2,7 @@
 // connection, and which buttons may be pressed. While the daemon is unreachable nothing here may
 // look live: every live figure is marked stale (greyed, data-stale), the device is unknown, the
 // banner says since when, and the buttons are disabled.
-import { $, clockTime, escapeHtml, setText } from './format.js';
+import { $, clockTime, escapeHtml, setText, unitName, unitSpellings } from './format.js';
 
 export function wireCounters() {
   $('counters').parentElement.addEventListener('toggle', () => renderCounters(lastCounters));
@@ -18,6 +18,17 @@ export function renderStatus(status) {
   setText('rate', session && typeof session.rate_hz === 'number' ? session.rate_hz.toFixed(1) : '—');
   setText('stop-reason', session && session.stop_reason ? session.stop_reason : '—');
   renderCounters(status.counters || {});
+  renderUnitChoice(status.units);
+}
+
+// The fit-units choice: the daemon's own unit (/status units) first, by name, then every unit.
+function renderUnitChoice(units) {
+  const select = $('units');
+  if (select.options.length === 1) {
+    for (const spelling of unitSpellings()) select.add(new Option(unitName(spelling), spelling));
+  }
+  const label = units ? `daemon's (${unitName(units)})` : "daemon's";
+  if (select.options[0].text !== label) select.options[0].text = label;
 }
 
 function renderDevice(device) {
