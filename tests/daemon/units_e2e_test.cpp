@@ -202,8 +202,7 @@ TEST(DaemonUnits, BStddevMaxMeansTheSameLimitInMicroteslaWhateverTheFitsUnit) {
   ASSERT_EQ(plain.status, 200) << plain.body;
   const json b_stddev = plain.json()["calibration"]["b_stddev"];
   double largest_ut = 0;
-  for (const json& s : b_stddev)
-    largest_ut = std::max(largest_ut, std::abs(s.get<double>()));
+  for (const json& s : b_stddev) largest_ut = std::max(largest_ut, std::abs(s.get<double>()));
   ASSERT_GT(largest_ut, 0);
   // Half and twice the uT figure: the verdict of each limit must not depend on the unit.
   for (const double factor : {0.5, 2.0}) {
