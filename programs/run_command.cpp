@@ -320,6 +320,16 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
     return {1, fit, {}};
   }
   if (status != 200) throw Failure{2, "POST /fit: " + error_text(fit)};
+  // POST /fit fits the daemon's current session: one another client started after this
+  // rotation ended is not this unit's.
+  const std::string rotation = first.session.value("id", "");
+  if (fit.value("session_id", "") != rotation) {
+    RotationEnd replaced = first;
+    replaced.why = "another client's session " + fit.value("session_id", "?") +
+                   " was the daemon's current one when this run fitted";
+    std::fprintf(stderr, "magcal run: %s\n", replaced.why.c_str());
+    return {1, not_completed(replaced), {}};
+  }
   Attempt attempt;
   attempt.reply = fit;
   if (options.export_format) {
@@ -344,7 +354,9 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
   if (options.verify) {
     const RotationEnd second = collect(daemon, options, "rotation 2 (verification)");
     if (!second.completed) return {1, not_completed(second), {}};
-    json body = {{"calibration", "latest"}};
+    // This rotation's calibration on the second rotation's samples: "latest" would take a fit
+    // another client made meanwhile, even one of the second rotation itself.
+    json body = {{"calibration", rotation}, {"session", second.session.value("id", "")}};
     if (options.fit_body.contains("acceptance"))
       body["acceptance"] = options.fit_body["acceptance"];
     attempt.reply = daemon.request_json("POST", "/verify", body, &status);
@@ -367,17 +379,19 @@ void write_whole(const std::string& path, const std::string& text) {
     throw Failure{2, "cannot write " + temporary + ": " + std::strerror(errno) + "; " + path +
                          " not written"};
   std::size_t done = 0;
-  while (done < text.size()) {
+  int error = 0;  // the errno of the step that failed
+  while (done < text.size() && error == 0) {
     const ssize_t n = write(fd, text.data() + done, text.size() - done);
     if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) break;
-    done += static_cast<std::size_t>(n);
+    if (n < 0) error = errno;
+    if (n == 0) error = EIO;  // a regular file that takes no byte
+    if (n > 0) done += static_cast<std::size_t>(n);
   }
-  const int saved = errno;
-  const bool ok = done == text.size() && fsync(fd) == 0;
+  if (error == 0 && fsync(fd) != 0) error = errno;
   close(fd);
-  if (!ok || std::rename(temporary.c_str(), path.c_str()) != 0) {
-    const std::string why = std::strerror(ok ? errno : saved);
+  if (error == 0 && std::rename(temporary.c_str(), path.c_str()) != 0) error = errno;
+  if (error != 0) {
+    const std::string why = std::strerror(error);
     std::remove(temporary.c_str());
     throw Failure{2, "cannot write " + path + ": " + why + "; not written"};
   }

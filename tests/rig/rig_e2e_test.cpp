@@ -478,6 +478,33 @@ TEST_F(Rig, MagcalRunDoesNotPassARotationAnotherClientStoppedAndTurnsTheUnitAgai
   EXPECT_EQ(read_text(exported), "an earlier unit's\n");
 }
 
+// A fit another client makes during the verification rotation (the page's Fit button) is not
+// the calibration the run verifies: that would check the second rotation against itself.
+TEST_F(Rig, MagcalRunVerifiesItsOwnFitNotOneAnotherClientMadeMeanwhile) {
+  auto daemon = rig_daemon("sim:rate=200,seed=43", config());
+  // Each rotation ends at its timeout, long after the other client's fit below.
+  const pid_t pid =
+      spawn(rig_run(*daemon, {"--verify", "--until-coverage", "1", "--timeout", "8", "--quiet"}),
+            dir_.path());
+  std::vector<std::string> seen;
+  ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
+  ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
+  ASSERT_TRUE(wait_until(
+      [&] {
+        const json session = daemon->status().value("session", json());
+        return session.is_object() && session.value("id", "") == seen.back() &&
+               session.value("samples", 0) >= 200;
+      },
+      60s));
+  const auto other = daemon->post("/fit");  // of the collecting second rotation
+  ASSERT_EQ(other.status, 200) << other.body;
+  ASSERT_EQ(other.json()["session_id"], seen.back());
+  const RunResult r = finish(pid, dir_.path());
+  const json reply = json::parse(r.out);
+  EXPECT_EQ(reply["calibration_source"]["session_id"], seen.front()) << r.out;
+  EXPECT_EQ(reply["session_id"], seen.back()) << r.out;
+}
+
 // A daemon restarted mid-rotation comes back with the session stopped (daemon_restart): the run
 // waits for it through the gap and does not fit what reached the disk.
 TEST_F(Rig, MagcalRunDoesNotPassARotationCutByADaemonRestart) {
