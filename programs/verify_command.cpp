@@ -138,6 +138,10 @@ void to_calibration_units(std::vector<Eigen::Vector3d>& samples, report::Units f
     throw InputError(name + ": the samples are in " + report::to_string(from) + ", the " +
                      "calibration (" + calibration + ") is in " + report::to_string(to) +
                      ", and counts have no fixed size in a field unit to convert by");
+  if (const auto i = first_unconvertible(samples, *factor))
+    throw InputError(name + ": sample " + std::to_string(*i + 1) +
+                     " is too large to convert from " + report::to_string(from) + " to " +
+                     report::to_string(to) + " (it would be infinite)");
   for (Eigen::Vector3d& sample : samples) sample *= *factor;
 }
 

@@ -75,14 +75,11 @@ std::optional<Reply> convert_samples(std::vector<Eigen::Vector3d>& samples, Unit
                        std::string("the calibration is in ") + to_string(to) +
                            " and the samples of session '" + session_id + "' in " +
                            to_string(from) + ", which cannot be converted");
-  // Checked before any sample changes, so a refusal leaves them as stored.
-  for (std::size_t i = 0; i < samples.size(); ++i) {
-    if (!(samples[i] * *factor).allFinite())
-      return error_reply(422, "SAMPLES_OUT_OF_RANGE",
-                         "sample " + std::to_string(i) + " of session '" + session_id +
-                             "' is too large to convert from " + to_string(from) + " to " +
-                             to_string(to) + " (it would be infinite)");
-  }
+  if (const auto i = first_unconvertible(samples, *factor))
+    return error_reply(422, "SAMPLES_OUT_OF_RANGE",
+                       "sample " + std::to_string(*i) + " of session '" + session_id +
+                           "' is too large to convert from " + to_string(from) + " to " +
+                           to_string(to) + " (it would be infinite)");
   for (auto& sample : samples) sample *= *factor;
   return std::nullopt;
 }

@@ -333,6 +333,19 @@ TEST_F(FitCommand, VerifyOfSamplesInAnotherUnitFailsNamingTheUnitsUnlessTold) {
   }
 }
 
+// A finite sample that the conversion would make infinite (1e308 gauss in mG) is named as such,
+// not handed on for the verification to call "not a finite number".
+TEST_F(FitCommand, VerifyRefusesASampleItsConversionWouldMakeInfinite) {
+  const RunResult fit = run({"--units", "mG", kCkExplorer});
+  ASSERT_EQ(fit.exit_status, 0) << fit.err;
+  const fs::path result = write_file("result.json", fit.out);
+  const fs::path huge = write_file("huge.csv", scaled_ck_explorer(1) + "0,0,0,1e308,0,0\n");
+  const RunResult r =
+      run_tool("verify", {"--calibration", result.string(), "--units", "gauss", huge.string()});
+  EXPECT_EQ(r.exit_status, 2) << r.err;
+  EXPECT_NE(r.err.find("too large to convert from gauss to mG"), std::string::npos) << r.err;
+}
+
 // Counts have no fixed size in gauss: a unit verify cannot convert is an input error, and two
 // units that disagree are a usage error, as for `magcal fit`.
 TEST_F(FitCommand, VerifyRefusesUnitsItCannotConvertOrThatDisagree) {

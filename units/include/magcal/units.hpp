@@ -5,6 +5,7 @@
 
 #include <array>
 #include <cctype>
+#include <cstddef>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -103,6 +104,17 @@ inline std::optional<double> conversion_factor(Unit from, Unit to) {
 inline std::optional<double> counts_factor(double lsb_per_gauss, Unit to) {
   if (!is_physical(to) || !(lsb_per_gauss > 0)) return std::nullopt;
   return unit_info(to).per_gauss / lsb_per_gauss;
+}
+
+// The index of the first sample that `factor` would make infinite (a finite 1e308 uT is inf in
+// mG), nullopt when every one converts: checked before any sample changes, so a refusal names
+// the sample and leaves them as they were. Samples: a vector of Eigen vectors, or alike.
+template <typename Samples>
+std::optional<std::size_t> first_unconvertible(const Samples& samples, double factor) {
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    if (!(samples[i] * factor).allFinite()) return i;
+  }
+  return std::nullopt;
 }
 
 }  // namespace magcal
