@@ -385,14 +385,14 @@ std::optional<std::array<std::size_t, 3>> unit_named_columns(
   return std::array<std::size_t, 3>{*found[0], *found[1], *found[2]};
 }
 
-// Drops an Arduino IDE serial-monitor timestamp, "12:01:02.345 -> " (its "Show timestamp").
-// "key,value": exactly one comma, with text on both sides.
-bool is_key_value_pair(std::string_view line) {
-  const auto comma = line.find(',');
-  return comma != std::string_view::npos && comma > 0 && comma + 1 < line.size() &&
-         line.find(',', comma + 1) == std::string_view::npos;
+// "key,value" ("key;value" in a ';' file): exactly one separator, with text on both sides.
+bool is_key_value_pair(std::string_view line, char separator) {
+  const auto at = line.find(separator);
+  return at != std::string_view::npos && at > 0 && at + 1 < line.size() &&
+         line.find(separator, at + 1) == std::string_view::npos;
 }
 
+// Drops an Arduino IDE serial-monitor timestamp, "12:01:02.345 -> " (its "Show timestamp").
 std::string_view without_timestamp(std::string_view line) {
   const auto digits = [&line](std::size_t at, std::size_t count) {
     for (std::size_t i = at; i < at + count; ++i) {
@@ -495,6 +495,7 @@ class SampleFileReader {
 
   void feed(std::string_view line, std::size_t line_number) {
     bytes_fed_ += line.size() + 1;
+    const std::string_view written = line;  // a ';' file's line before its commas are read
     if (semicolon_separated_) line = with_semicolons_read(line);
     // The first data line goes the general way: it sets the field count the others must have
     // (so once it is set, the columns are known and the header is behind).
@@ -542,9 +543,10 @@ class SampleFileReader {
         return;
       }
       // A logger's metadata line before the header is one "key,value" pair ("Fs,50.00",
-      // "Initialization time,60"); any other line with too few numbers is a bad sample, and
-      // says so (or is skipped with skip_bad).
-      if (numbers < 3 && is_key_value_pair(trimmed)) {
+      // "Initialization time,60"; "Fs;50,00" in a ';' file); any other line with too few
+      // numbers is a bad sample, and says so (or is skipped with skip_bad).
+      if (numbers < 3 &&
+          is_key_value_pair(without_timestamp(trim(written)), semicolon_separated_ ? ';' : ',')) {
         ++file_.ignored_lines;
         return;
       }

@@ -339,6 +339,11 @@ TEST(SampleFile, ASemicolonSeparatedFileReadsItsCommasAsDecimalPoints) {
   EXPECT_EQ(file.samples[0], Eigen::Vector3d(1.5, -2.25, 3));
   EXPECT_EQ(file.samples[1], Eigen::Vector3d(4.5, 5.5, 6.5));
   EXPECT_EQ(read("1,5;2,5;3,5\n").samples.at(0), Eigen::Vector3d(1.5, 2.5, 3.5));
+  // A logger's metadata lines before the header, in the same spreadsheet's form.
+  const SampleFile logged = read("Fs;50,00\nInitialization time;60\nmx;my;mz\n1,5;-2,25;3\n");
+  ASSERT_EQ(logged.samples.size(), 1u);
+  EXPECT_EQ(logged.samples[0], Eigen::Vector3d(1.5, -2.25, 3));
+  EXPECT_EQ(logged.ignored_lines, 2u);
 }
 
 // A line quoted in a message: a NUL would end the message where it is printed, an ESC would

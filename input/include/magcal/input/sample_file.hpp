@@ -71,7 +71,8 @@ class SampleFileError : public std::runtime_error {
 //   even with skip_bad: read the usual way it would give six fields and the wrong columns.
 // - Every data line has as many fields as the first one: a line with more or fewer is malformed.
 // - Before the header or the first data line, a line with fewer than three numbers is metadata
-//   (a logger's "Fs,50.00", "Initialization time,60"): counted in ignored_lines.
+//   when it is one "key,value" pair (a logger's "Fs,50.00", "Initialization time,60";
+//   "Fs;50,00" in a ';' file): counted in ignored_lines.
 // - The header is the first such line none of whose fields is a number; its names are kept.
 //   Selecting columns by name requires it.
 // - Default columns: the header's magnetometer columns when it names them (mx/my/mz, mag_x,
