@@ -313,8 +313,9 @@ struct Kept {
 };
 
 // The robust centre and kBulkRadii robust radii of finite samples (see kBulkRadii), nullopt
-// when at least a quarter of the subsample is one point (no radius to judge by). The
-// subsample's indices depend on the count only, so samples read again give the same figures.
+// when three quarters or more of the subsample is one point (the median is that point and the
+// 75 % quantile of the distances 0: no radius to judge by). The subsample's indices depend on
+// the count only, so samples read again give the same figures.
 std::optional<std::pair<Eigen::Vector3d, double>> bulk_of(const SamplePasses& samples,
                                                           Subsample& subsample) {
   const std::vector<Eigen::Vector3d>& picked = subsample.of(samples);
