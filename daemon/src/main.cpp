@@ -230,6 +230,7 @@ int run(const Options& options, const std::vector<std::string>& args) {
   device.start();
   if (sim) sim->start();
 
+  clear_stale_hook_runs(options.state_dir);
   std::optional<ResultHook> hook;  // declared before the service, so it outlives it
   if (!options.on_result.empty())
     hook.emplace(options.on_result, options.on_result_timeout, options.state_dir);

@@ -26,6 +26,23 @@ constexpr const char* kRunDirectory = "on-result";
 
 }  // namespace
 
+// A run file left by a daemon that stopped mid-run (kill -9, power loss) belongs to no run: its
+// result stays in the session and in /results, so the file is removed and the cut run named.
+void clear_stale_hook_runs(const std::filesystem::path& state_dir) {
+  const std::filesystem::path dir = state_dir / kRunDirectory;
+  std::error_code error;
+  if (!std::filesystem::is_directory(std::filesystem::symlink_status(dir, error))) return;
+  // increment(error), not a range-for: its ++ throws on a read error.
+  for (std::filesystem::directory_iterator it(dir, error), end; !error && it != end;
+       it.increment(error)) {
+    std::error_code entry_error;
+    if (!it->is_regular_file(entry_error) || it->is_symlink(entry_error)) continue;
+    if (!std::filesystem::remove(it->path(), entry_error)) continue;
+    log::notice("on_result: the hook's run for " + it->path().filename().string() +
+                " was cut by a stop of magcald; the result stays in /results");
+  }
+}
+
 std::vector<std::string> parse_hook_command(const std::string& text) {
   std::istringstream in(text);
   std::vector<std::string> words;
@@ -41,24 +58,7 @@ ResultHook::ResultHook(std::vector<std::string> command, std::chrono::millisecon
     : command_(std::move(command)),
       timeout_(timeout),
       state_dir_(std::move(state_dir)),
-      thread_([this] { worker(); }) {
-  clear_stale_runs();
-}
-
-// A run file left by a daemon that stopped mid-run (kill -9, power loss) belongs to no run: its
-// result stays in the session and in /results, so the file is removed and the cut run named.
-void ResultHook::clear_stale_runs() {
-  const std::filesystem::path dir = state_dir_ / kRunDirectory;
-  std::error_code error;
-  if (!std::filesystem::is_directory(std::filesystem::symlink_status(dir, error))) return;
-  for (const auto& entry : std::filesystem::directory_iterator(dir, error)) {
-    std::error_code entry_error;
-    if (!entry.is_regular_file(entry_error) || entry.is_symlink(entry_error)) continue;
-    std::filesystem::remove(entry.path(), entry_error);
-    log::notice("on_result: the hook's run for " + entry.path().filename().string() +
-                " was cut by a stop of magcald; the result stays in /results");
-  }
-}
+      thread_([this] { worker(); }) {}
 
 ResultHook::~ResultHook() {
   {

@@ -27,6 +27,9 @@ struct ResultHookFigures {
   std::uint64_t dropped = 0;   // results not handed on because the queue was full
 };
 
+// Removes the run files a daemon stopped mid-run left in the state dir (at start, hook or not).
+void clear_stale_hook_runs(const std::filesystem::path& state_dir);
+
 class ResultHook {
  public:
   // `command`: the program and its arguments (split on whitespace by the caller's config);
@@ -48,7 +51,6 @@ class ResultHook {
     std::string content;  // the file's bytes
   };
   void worker();
-  void clear_stale_runs();
   void run_once(const Run& run);
   // The program on `result_file`; returns once it has exited or been killed.
   void spawn_and_wait(const std::filesystem::path& result_file);

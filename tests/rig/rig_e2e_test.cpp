@@ -356,6 +356,16 @@ TEST_F(Rig, ARunFileLeftByAStoppedDaemonIsRemovedAtStartAndTheCutRunNamed) {
   EXPECT_TRUE(fs::is_directory(state / "on-result" / "not-a-run"));
   EXPECT_NE(daemon.log_text().find("the hook's run for 7.json was cut"), std::string::npos)
       << daemon.log_text();
+  daemon.send_signal(SIGTERM);
+  ASSERT_TRUE(daemon.wait_exit(30s).has_value());
+  // And a daemon started without a hook removes them as well: nothing else ever would.
+  write_text(state / "on-result" / "8.json", "{}\n");
+  DaemonConfig without = c;
+  without.args = {"--device", "sim:rate=500,seed=35", "--config", config().string()};
+  DaemonProcess plain(without);
+  plain.start();
+  ASSERT_TRUE(plain.wait_healthy()) << plain.log_text();
+  EXPECT_FALSE(fs::exists(state / "on-result" / "8.json"));
 }
 
 TEST_F(Rig, ASlowHookSeesEachQuickFitOfItsOwnInOrder) {
