@@ -129,8 +129,8 @@ json DeviceRoutes::device_json(const protocol::BridgeIdentity& id) const {
   return out;
 }
 
-json DeviceRoutes::status_json() const {
-  if (commands_unavailable_reason()) return nullptr;
+json DeviceRoutes::status_json(bool commands_unavailable) const {
+  if (commands_unavailable) return nullptr;
   const auto id = device_.identity();
   return id ? device_json(*id) : json(nullptr);
 }

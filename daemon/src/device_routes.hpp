@@ -30,8 +30,9 @@ class DeviceRoutes {
   web::Reply configure(const nlohmann::json& body);  // POST /device/config
   web::Reply self_test();                            // POST /selftest
   // /status device.bridge: what identify said on this connection (null before it answered, and
-  // when commands_unavailable_reason() is set: /device would be a 501), no command sent.
-  nlohmann::json status_json() const;
+  // when `commands_unavailable`: /device would be a 501), no command sent. The caller passes
+  // the reason it shows beside it, so one reply cannot contradict itself.
+  nlohmann::json status_json(bool commands_unavailable) const;
   // Why the device takes no commands (a text format, identify unanswered), null if it may.
   // /status device.commands_unavailable and every command route's 501 both say this.
   std::optional<std::string> commands_unavailable_reason() const;
