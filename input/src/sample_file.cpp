@@ -178,9 +178,8 @@ struct DigitRun {
 // checks no others; the fields after them are only counted. Returns the line's field count, for
 // the caller to compare with the file's first data line's, or 0, having changed nothing, on any
 // line it does not fully understand (a comment, a tag, a timestamp, an empty or unusual field,
-// exponents,
-// '+', long numbers): that line goes the general way, so both give the same samples, errors and
-// counts. Needs kLineSlackBytes readable past the line's end.
+// exponents, '+', long numbers): that line goes the general way, so both give the same samples,
+// errors and counts. Needs kLineSlackBytes readable past the line's end.
 std::size_t parse_plain_line(std::string_view line, const std::array<std::size_t, 3>& columns,
                              Eigen::Vector3d& sample) {
   static constexpr std::uint64_t kIntegerPowersOfTen[] = {1,     10,     100,     1000,
