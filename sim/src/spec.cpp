@@ -3,9 +3,12 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <cstdio>
+#include <deque>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
+#include <string>
 #include <string_view>
 
 #include <nlohmann/json.hpp>
@@ -186,6 +189,21 @@ const ChipDefaults& chip_defaults(protocol::Chip chip) {
   return kChipDefaults[0];
 }
 
+// "the chip's: hmc5883l 75, qmc5883l 50": a per-chip default as --help shows it, from
+// kChipDefaults (static: the option table keeps a view of it).
+static std::string_view chip_defaults_text(double (*field)(const ChipDefaults&)) {
+  static std::deque<std::string> texts;  // push_back keeps the earlier ones where they are
+  std::string text = "the chip's:";
+  for (const ChipDefaults& row : kChipDefaults) {
+    char value[32];
+    std::snprintf(value, sizeof value, "%g", field(row));
+    text +=
+        std::string(text.back() == ':' ? " " : ", ") + protocol::to_string(row.chip) + " " + value;
+  }
+  texts.push_back(std::move(text));
+  return texts.back();
+}
+
 const std::vector<cli::Option<SimSettings>>& sim_option_table() {
   using S = SimSettings;
   using V = const std::string&;
@@ -203,14 +221,15 @@ const std::vector<cli::Option<SimSettings>>& sim_option_table() {
          if (!chip) fail("is not one of " + protocol::chip_names());
          s.options.chip = *chip;
        }},
-      {{"gain", "CODE", "the chip's: hmc5883l 1, qmc5883l 0",
+      {{"gain", "CODE",
+        chip_defaults_text([](const ChipDefaults& d) { return double(d.gain_code); }),
         "the chip's gain code, sent in binary frames (hmc5883l: CRB GN 0..7; qmc5883l: RNG 0..1)"},
        [](S& s, V v) {
          const std::uint64_t code = whole_number(v);
          if (code > 255) fail("is not a gain code 0..255");
          s.gain_code = static_cast<std::uint8_t>(code);
        }},
-      {{"rate", "HZ", "the chip's: hmc5883l 75, qmc5883l 50",
+      {{"rate", "HZ", chip_defaults_text([](const ChipDefaults& d) { return d.rate_hz; }),
         "frames per second, 0 = as fast as possible (a rate the chip lacks only paces a test)"},
        [](S& s, V v) { s.rate_hz = number(v); }},
       {{"count", "N", "until interrupted", "frames to emit"},
