@@ -3,6 +3,7 @@
 
 #include <cmath>
 
+#include "bazhin_capture.hpp"
 #include "fit_test_support.hpp"
 #include "magcal/fit/fit.hpp"
 
@@ -12,11 +13,9 @@ namespace {
 const std::string kTestData = MAGCAL_TESTDATA_DIR;
 
 TEST(Captures, BazhinEllipsoidCountsFitGood) {
-  const auto samples = testing::load_capture(kTestData + "/bazhin-ellipsoid/mag_out.txt", 0);
-  ASSERT_EQ(samples.size(), 347u);
-  FitOptions options;
-  options.units = FitOptions::Units::counts;
-  const auto outcome = fit_calibration(samples, options);
+  const auto capture = testing::bazhin_capture_fit();
+  ASSERT_EQ(capture.samples.size(), testing::kBazhinSamples);
+  const FitOutcome& outcome = capture.outcome;
   ASSERT_TRUE(outcome.ok()) << outcome.refusal->message;
   const FitResult& r = *outcome.result;
   EXPECT_EQ(r.verdict, Verdict::good);

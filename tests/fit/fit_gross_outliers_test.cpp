@@ -8,6 +8,7 @@
 
 #include <gtest/gtest.h>
 
+#include "bazhin_capture.hpp"
 #include "fit_test_support.hpp"
 #include "magcal/fit/fit.hpp"
 
@@ -16,8 +17,6 @@ namespace {
 
 using testing::generate_samples;
 using testing::Truth;
-
-const std::string kTestData = MAGCAL_TESTDATA_DIR;
 
 // With the gross samples left out the fit sees the same inliers, so b and K may move only by
 // what another split into jackknife groups and another sum order bring: a hundredth of b's own
@@ -66,11 +65,8 @@ std::vector<std::vector<Eigen::Vector3d>> gross_sets() {
 }
 
 TEST(GrossOutliers, OneGrossLineLeavesTheBazhinCaptureFitAsItWas) {
-  const auto capture = testing::load_capture(kTestData + "/bazhin-ellipsoid/mag_out.txt", 0);
-  ASSERT_EQ(capture.size(), 347u);
-  FitOptions options;
-  options.units = FitOptions::Units::counts;
-  const FitOutcome clean = fit_calibration(capture, options);
+  const auto [capture, options, clean] = testing::bazhin_capture_fit();
+  ASSERT_EQ(capture.size(), testing::kBazhinSamples);
   ASSERT_TRUE(clean.ok());
   for (const auto& gross : gross_sets()) {
     for (std::uint64_t seed = 1; seed <= 5; ++seed) {
@@ -83,7 +79,7 @@ TEST(GrossOutliers, OneGrossLineLeavesTheBazhinCaptureFitAsItWas) {
   // Appended, as the line `1e10 1e10 1e10` at the end of the file.
   auto appended = capture;
   appended.emplace_back(1e10, 1e10, 1e10);
-  expect_as_clean(*clean.result, fit_calibration(appended, options), {347});
+  expect_as_clean(*clean.result, fit_calibration(appended, options), {testing::kBazhinSamples});
 }
 
 TEST(GrossOutliers, OneToThreeGrossSamplesLeaveASphereFitAsItWas) {
@@ -140,8 +136,7 @@ TEST(GrossOutliers, ALineOrAPlaneWithAGrossSampleIsStillRefused) {
 // Without outlier rejection every sample is fitted, the gross one too: the start sets none
 // aside, and the check sees what the fit would.
 TEST(GrossOutliers, WithoutOutlierRejectionNoSampleIsSetAside) {
-  const auto capture = testing::load_capture(kTestData + "/bazhin-ellipsoid/mag_out.txt", 0);
-  auto samples = capture;
+  auto samples = testing::bazhin_capture();
   samples.emplace_back(1e10, 1e10, 1e10);
   FitOptions options;
   options.reject_outliers = false;
