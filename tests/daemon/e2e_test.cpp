@@ -188,60 +188,70 @@ TEST(Daemon, SecondDaemonOnTheSameDeviceGetsAClearErrorAndWaits) {
   EXPECT_TRUE(connected(*first));
 }
 
+namespace {
+
+// magcald started with `conf` and then `extra`, as every config-file test starts it; the caller
+// waits for what it expects (health, or an exit).
+std::unique_ptr<DaemonProcess> daemon_with_config(const fs::path& conf,
+                                                  const std::vector<std::string>& extra = {}) {
+  DaemonConfig config;
+  config.args = {"--config", conf.string()};
+  config.args.insert(config.args.end(), extra.begin(), extra.end());
+  auto daemon = std::make_unique<DaemonProcess>(config);
+  daemon->start();
+  return daemon;
+}
+
+// The log of a magcald that `conf` stops at start-up; fails the test unless it exits with 2, the
+// daemon's exit code for a usage error.
+std::string refusal_log(const fs::path& conf) {
+  auto daemon = daemon_with_config(conf);
+  const auto status = daemon->wait_exit(5s);
+  EXPECT_TRUE(status) << "still running: " << daemon->log_text();
+  if (status) {
+    EXPECT_EQ(exit_code(*status), 2) << daemon->log_text();
+  }
+  return daemon->log_text();
+}
+
+}  // namespace
+
 TEST(Daemon, ConfigFileErrorsAreNamedAndFlagsOverrideTheFile) {
   TempDir dir("magcald-conf");
   const fs::path conf = dir.path() / "magcald.conf";
   std::ofstream(conf) << "# test\nstale-after = 0.3\nbaud = 9600x\n";
-  DaemonConfig config;
-  config.args = {"--config", conf.string()};
-  DaemonProcess bad(config);
-  bad.start();
-  const auto status = bad.wait_exit(5s);
-  ASSERT_TRUE(status);
-  EXPECT_EQ(exit_code(*status), 2);
-  EXPECT_NE(bad.log_text().find(conf.string() + ":3: bad value '9600x' for 'baud'"),
-            std::string::npos)
-      << bad.log_text();
+  const std::string refused = refusal_log(conf);
+  EXPECT_NE(refused.find(conf.string() + ":3: bad value '9600x' for 'baud'"), std::string::npos)
+      << refused;
 
   // The file names a device that is not there; the flag's device wins.
   PtyPair pty;
   std::ofstream(conf) << "device = /nonexistent/tty\nstale-after = 0.3\n";
-  DaemonConfig good_config;
-  good_config.args = {"--config", conf.string(), "--device", pty.slave_path()};
-  DaemonProcess good(good_config);
-  start_healthy(good);
-  EXPECT_TRUE(wait_until([&] { return connected(good); }, 5s));
-  EXPECT_EQ(good.status()["device"]["path"], pty.slave_path());
+  auto good = daemon_with_config(conf, {"--device", pty.slave_path()});
+  ASSERT_TRUE(good->wait_healthy()) << good->log_text();
+  EXPECT_TRUE(wait_until([&] { return connected(*good); }, 5s));
+  EXPECT_EQ(good->status()["device"]["path"], pty.slave_path());
   // And the file's stale-after took effect: nothing was sent, so it turns stale fast.
-  EXPECT_TRUE(wait_until([&] { return good.status()["device"]["stale"] == true; }, 3s));
+  EXPECT_TRUE(wait_until([&] { return good->status()["device"]["stale"] == true; }, 3s));
 }
 
 TEST(Daemon, AConfigKeySetTwiceStopsStartUpAndALeadingByteOrderMarkDoesNot) {
   TempDir dir("magcald-conf");
   const fs::path conf = dir.path() / "magcald.conf";
   std::ofstream(conf) << "stale-after = 0.3\nbaud = 9600\nstale-after = 5\n";
-  DaemonConfig config;
-  config.args = {"--config", conf.string()};
-  DaemonProcess twice(config);
-  twice.start();
-  const auto status = twice.wait_exit(5s);
-  ASSERT_TRUE(status);
-  EXPECT_EQ(exit_code(*status), 2);
-  EXPECT_NE(
-      twice.log_text().find(conf.string() + ":3: key 'stale-after' is set twice, on lines 1 and 3"),
-      std::string::npos)
-      << twice.log_text();
+  const std::string refused = refusal_log(conf);
+  EXPECT_NE(refused.find(conf.string() + ":3: key 'stale-after' is set twice, on lines 1 and 3"),
+            std::string::npos)
+      << refused;
 
   // As a Windows editor saves it: the mark, then the first key, which takes effect.
   PtyPair pty;
   std::ofstream(conf) << "\xEF\xBB\xBF"
                          "device = "
                       << pty.slave_path() << "\n";
-  DaemonConfig bom_config;
-  bom_config.args = {"--config", conf.string()};
-  DaemonProcess bom(bom_config);
-  start_healthy(bom);
-  EXPECT_EQ(bom.status()["device"]["path"], pty.slave_path());
+  auto bom = daemon_with_config(conf);
+  ASSERT_TRUE(bom->wait_healthy()) << bom->log_text();
+  EXPECT_EQ(bom->status()["device"]["path"], pty.slave_path());
 }
 
 TEST(Daemon, TellsSystemdReadyStatusAndWatchdog) {
