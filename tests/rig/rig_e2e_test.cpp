@@ -2,14 +2,19 @@
 // `magcal` binary. Acceptance is judged on what the simulator's sensor really gives; the limits
 // (rig_limits.hpp) are wide enough for any healthy rotation and far from what a cap or heavy
 // noise gives.
+#include <arpa/inet.h>
 #include <gtest/gtest.h>
+#include <netinet/in.h>
 #include <signal.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <cstdint>
 #include <filesystem>
+#include <functional>
 
 #include "daemon_harness.hpp"
 #include "process_run.hpp"
@@ -515,8 +520,65 @@ TEST_F(Rig, MagcalRunVerifiesItsOwnFitNotOneAnotherClientMadeMeanwhile) {
   EXPECT_EQ(reply["session_id"], seen.back()) << r.out;
 }
 
+namespace {
+
+// A listener on 127.0.0.1:`port`, as any other process may open on a port a daemon has just
+// left; it never accepts, and closing it resets the connections waiting in its queue.
+class PortTaker {
+ public:
+  explicit PortTaker(int port) : fd_(::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0)) {
+    const int on = 1;
+    ::setsockopt(fd_, SOL_SOCKET, SO_REUSEADDR, &on, sizeof on);  // past TIME_WAIT, as magcald
+    sockaddr_in address{};
+    address.sin_family = AF_INET;
+    address.sin_port = htons(static_cast<std::uint16_t>(port));
+    address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    taken_ = ::bind(fd_, reinterpret_cast<sockaddr*>(&address), sizeof address) == 0 &&
+             ::listen(fd_, 8) == 0;
+  }
+  ~PortTaker() { release(); }
+  PortTaker(const PortTaker&) = delete;
+  PortTaker& operator=(const PortTaker&) = delete;
+  bool taken() const { return taken_; }
+  void release() {
+    if (fd_ >= 0) ::close(fd_);
+    fd_ = -1;
+  }
+
+ private:
+  int fd_;
+  bool taken_ = false;
+};
+
+// Starts `daemon`, whose config listens on a fixed port, until it is healthy. Until a daemon
+// binds the port its predecessor left, any process may hold it (a listener, or an outgoing
+// connection given it as its ephemeral port), so a start refused with "cannot listen on" is
+// made again while `timeout` lasts, and `after_refused` runs after each such refusal; any
+// other end of a start ends the waiting at once. Returns the starts made, 0 when none came up.
+int start_on_fixed_port(DaemonProcess& daemon, std::chrono::milliseconds timeout,
+                        const std::function<void()>& after_refused = {}) {
+  int starts = 0;
+  bool healthy = false;
+  wait_until(
+      [&] {
+        ++starts;
+        daemon.start();
+        healthy = daemon.wait_healthy();
+        if (healthy || daemon.running()) return true;
+        if (daemon.log_text().find("cannot listen on") == std::string::npos) return true;
+        if (after_refused) after_refused();
+        return false;
+      },
+      timeout);
+  return healthy ? starts : 0;
+}
+
+}  // namespace
+
 // A daemon restarted mid-rotation comes back with the session stopped (daemon_restart): the run
-// waits for it through the gap and does not fit what reached the disk.
+// waits for it through the gap and does not fit what reached the disk. The run knows the daemon
+// by its URL only, so the successor must listen on the same port; the test takes that port
+// itself in the gap, as another process could, and the successor waits for it to be free.
 TEST_F(Rig, MagcalRunDoesNotPassARotationCutByADaemonRestart) {
   const fs::path state = dir_.path() / "state";
   fs::create_directories(state);
@@ -530,7 +592,7 @@ TEST_F(Rig, MagcalRunDoesNotPassARotationCutByADaemonRestart) {
   ASSERT_TRUE(wait_until([&] { return daemon->status().value("state", "") == "collecting"; }, 30s));
   daemon->send_signal(SIGTERM);
   ASSERT_TRUE(daemon->wait_exit(30s).has_value());
-  // The same port, so the run finds it again.
+  PortTaker other(port);
   DaemonConfig c;
   c.args = {"--device", "sim:rate=100,seed=42",
             "--config", config().string(),
@@ -538,8 +600,12 @@ TEST_F(Rig, MagcalRunDoesNotPassARotationCutByADaemonRestart) {
   c.state_dir = state;
   c.add_listen = false;
   DaemonProcess restarted(c);
-  restarted.start();
-  ASSERT_TRUE(restarted.wait_healthy()) << restarted.log_text();
+  const int starts = start_on_fixed_port(restarted, 30s, [&] { other.release(); });
+  ASSERT_GT(starts, 0) << restarted.log_text();
+  // While the test held the port the first start was refused: the retry brought the daemon up.
+  if (other.taken()) {
+    EXPECT_GE(starts, 2) << restarted.log_text();
+  }
   const RunResult r = finish(pid, dir_.path());
   EXPECT_EQ(r.exit_code, 1) << r.err;
   EXPECT_NE(r.err.find("stop_reason daemon_restart"), std::string::npos) << r.err;
