@@ -8,7 +8,9 @@ target_link_libraries(rig_unit_test PRIVATE magcal_report magcal_fit magcal_sim
 gtest_discover_tests(rig_unit_test)
 
 add_executable(rig_e2e_test rig_e2e_test.cpp)
-target_link_libraries(rig_e2e_test PRIVATE magcal_test_support GTest::gtest_main magcal_warnings)
+# magcal_sim and magcal_protocol: the tests that play the bridge themselves (sim_bridge.hpp).
+target_link_libraries(rig_e2e_test PRIVATE magcal_test_support magcal_sim magcal_protocol
+  GTest::gtest_main magcal_warnings)
 target_compile_definitions(rig_e2e_test PRIVATE
   MAGCAL_PATH="$<TARGET_FILE:magcal>"
   MAGCAL_SIM_PATH="$<TARGET_FILE:magcal-sim>"

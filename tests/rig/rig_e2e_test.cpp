@@ -19,6 +19,7 @@
 #include "daemon_harness.hpp"
 #include "process_run.hpp"
 #include "rig_limits.hpp"
+#include "sim_bridge.hpp"
 #include "text_files.hpp"
 
 namespace fs = std::filesystem;
@@ -29,9 +30,11 @@ using nlohmann::json;
 namespace {
 
 std::unique_ptr<DaemonProcess> rig_daemon(const std::string& device, const fs::path& config,
-                                          fs::path state_dir = {}) {
+                                          fs::path state_dir = {},
+                                          const std::vector<std::string>& extra = {}) {
   DaemonConfig c;
   c.args = {"--device", device, "--config", config.string()};
+  c.args.insert(c.args.end(), extra.begin(), extra.end());
   c.state_dir = std::move(state_dir);
   auto daemon = std::make_unique<DaemonProcess>(c);
   daemon->start();
@@ -494,30 +497,54 @@ TEST_F(Rig, MagcalRunDoesNotPassARotationAnotherClientStoppedAndTurnsTheUnitAgai
 }
 
 // A fit another client makes during the verification rotation (the page's Fit button) is not
-// the calibration the run verifies: that would check the second rotation against itself.
+// the calibration the run verifies: that would check the second rotation against itself. The
+// test is the bridge, and no rotation ends at a timeout: each lasts until the test has sent it
+// enough samples to reach the coverage target, so the other client's fit is made during the
+// second rotation whatever the machine's load, and the test checks that it was.
 TEST_F(Rig, MagcalRunVerifiesItsOwnFitNotOneAnotherClientMadeMeanwhile) {
-  auto daemon = rig_daemon("sim:rate=200,seed=43", config());
-  // Each rotation ends at its timeout, long after the other client's fit below.
-  const pid_t pid =
-      spawn(rig_run(*daemon, {"--verify", "--until-coverage", "1", "--timeout", "8", "--quiet"}),
-            dir_.path());
+  PtyPair pty;
+  Bridge bridge(43);
+  auto daemon = rig_daemon(pty.slave_path(), config(), {}, {"--format", "binary"});
+  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
+  const pid_t pid = spawn(
+      rig_run(*daemon, {"--verify", "--until-coverage", "0.8", "--timeout", "600", "--quiet"}),
+      dir_.path());
+  // Sends frames, fifty at a time, until session `id` has stopped (at its coverage target).
+  const auto turn_until_stopped = [&](const std::string& id) {
+    return wait_until(
+        [&] {
+          const json session = daemon->status().value("session", json());
+          if (session.value("id", "") == id && session.value("state", "") != "collecting")
+            return true;
+          bridge.send(pty, 50);
+          return false;
+        },
+        60s);
+  };
   std::vector<std::string> seen;
   ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
+  ASSERT_TRUE(turn_until_stopped(seen.back())) << daemon->status().dump();
   ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
-  ASSERT_TRUE(wait_until(
-      [&] {
-        const json session = daemon->status().value("session", json());
-        return session.is_object() && session.value("id", "") == seen.back() &&
-               session.value("samples", 0) >= 200;
-      },
-      60s));
+  // Enough of the second rotation for a fit (a live fit needs 50 samples), far from its target.
+  constexpr std::uint64_t kPartial = 100;
+  bridge.send(pty, static_cast<int>(kPartial));
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) >= kPartial; }, 30s))
+      << daemon->status().dump();
   const auto other = daemon->post("/fit");  // of the collecting second rotation
   ASSERT_EQ(other.status, 200) << other.body;
   ASSERT_EQ(other.json()["session_id"], seen.back());
+  // Still collecting after that fit's reply: the fit was made during the second rotation.
+  const json during = daemon->status().value("session", json());
+  ASSERT_TRUE(during.is_object());
+  ASSERT_EQ(during.value("id", ""), seen.back());
+  ASSERT_EQ(during.value("state", ""), "collecting") << during.dump();
+  ASSERT_TRUE(turn_until_stopped(seen.back())) << daemon->status().dump();
   const RunResult r = finish(pid, dir_.path());
   const json reply = json::parse(r.out);
   EXPECT_EQ(reply["calibration_source"]["session_id"], seen.front()) << r.out;
   EXPECT_EQ(reply["session_id"], seen.back()) << r.out;
+  // The other client's fit is the session's latest result: "latest" would have named it.
+  EXPECT_EQ(daemon->get("/result").json().value("session_id", ""), seen.back());
 }
 
 namespace {
