@@ -107,11 +107,18 @@ TEST(StorageFaults, FullDiskMidCollectionIsReportedAndEverythingIsWrittenWhenSpa
       2s))
       << daemon->log_text();
 
-  // Collection goes on in memory; the API keeps working, a fit too.
+  // Collection goes on in memory (200 more samples: a second of the stream, however long that
+  // takes on a loaded machine); the API keeps working, a fit too.
   const std::uint64_t samples_when_full = session_samples(*daemon);
-  std::this_thread::sleep_for(1500ms);
-  const std::uint64_t samples_later = session_samples(*daemon);
-  EXPECT_GE(samples_later, samples_when_full + 200) << "collection stalled on a full disk";
+  std::uint64_t samples_later = samples_when_full;
+  EXPECT_TRUE(wait_until(
+      [&] {
+        samples_later = session_samples(*daemon);
+        return samples_later >= samples_when_full + 200;
+      },
+      30s))
+      << "collection stalled on a full disk: " << samples_later - samples_when_full
+      << " samples since";
   EXPECT_EQ(daemon->status()["storage"]["ok"], false);
   EXPECT_EQ(daemon->post("/fit").status, 200);
   EXPECT_NE(daemon->get("/metrics").body.find("magcal_storage_ok 0"), std::string::npos);

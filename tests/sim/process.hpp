@@ -62,6 +62,17 @@ inline Child spawn(const std::vector<std::string>& argv, const SpawnOptions& opt
   return child;
 }
 
+// Polls `done` every 10 ms until it returns true or `timeout` passes; returns its last value.
+template <class Predicate>
+bool poll_until(Predicate done, std::chrono::milliseconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  while (!done()) {
+    if (std::chrono::steady_clock::now() >= deadline) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  return true;
+}
+
 // Waits for the child; kills it after `timeout`. Returns the exit status, or -signal.
 inline int wait_for(const Child& child,
                     std::chrono::milliseconds timeout = std::chrono::seconds(60)) {

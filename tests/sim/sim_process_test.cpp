@@ -302,7 +302,13 @@ TEST_F(SimProcess, PtyStreamReadBackThroughARealTty) {
 TEST_F(SimProcess, SigtermStopsCleanlyAndSamplesMatchWhatWasWritten) {
   const Child sim = spawn({kSim, "--rate", "200", "--format", "ascii", "--output",
                            path("capture.txt"), "--samples-out", path("sent.txt")});
-  std::this_thread::sleep_for(std::chrono::milliseconds(400));
+  // Stopped once it has written frames, so there is something to compare.
+  ASSERT_TRUE(poll_until(
+      [&] {
+        std::error_code error;
+        return std::filesystem::file_size(path("capture.txt"), error) > 0 && !error;
+      },
+      std::chrono::seconds(30)));
   ::kill(sim.pid, SIGTERM);
   ASSERT_EQ(wait_for(sim, std::chrono::seconds(10)), 0);
   const auto sent = read_sent(path("sent.txt"));
