@@ -452,18 +452,20 @@ constexpr uid_t kNobody = 65534;
 const std::vector<std::string> kAsNobody = {"/usr/bin/setpriv", "--reuid=65534", "--regid=65534",
                                             "--clear-groups"};
 
-// Waits until the daemon collects a session other than those in `seen`; its id, "" on timeout.
+// Waits until the daemon collects a session other than those in `seen`; its id, "" on timeout
+// (not the id last polled, which may be one of `seen`).
 std::string wait_for_new_session(const DaemonProcess& daemon, std::vector<std::string>& seen) {
   std::string id;
-  wait_until(
+  const bool found = wait_until(
       [&] {
         const json s = daemon.status();
         if (s.value("state", "") != "collecting") return false;
         id = s["session"].value("id", "");
-        return !names(seen, id);
+        return !id.empty() && !names(seen, id);
       },
       30s);
-  if (!id.empty()) seen.push_back(id);
+  if (!found) return "";
+  seen.push_back(id);
   return id;
 }
 }  // namespace
