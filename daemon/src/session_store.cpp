@@ -83,16 +83,12 @@ bool SessionStore::sync_pass() {
     std::string bytes;                          // sample lines to append
     std::size_t written = 0;                    // ... of which reached the file
     bool close = false;                         // close samples.csv once all is written
-    std::optional<json> result_file;            // result.json content
-    bool latest = false;                        // ... and it is latest_result.json too
-    bool result_saved = false;
     bool session_saved = false;
   };
   std::vector<Job> jobs;
-  bool storage_was_ok = true;
+  std::vector<DocumentKey> documents;  // results and verifications not on disk yet
   {
     std::lock_guard lock(mutex_);
-    storage_was_ok = storage_ok_;
     for (auto& owned : sessions_) {
       Stored& s = *owned;
       Job job;
@@ -122,18 +118,12 @@ bool SessionStore::sync_pass() {
       if (!s.log_broken) job.bytes = std::move(s.pending);
       s.pending.clear();
       job.close = s.close_log;
-      if (const auto it = unsaved_results_.find(s.id); it != unsaved_results_.end()) {
-        job.result_file = it->second;
-        // latest_result.json names the newest fit only: an older result must not replace it.
-        job.latest = latest_ && latest_->session_id == s.id &&
-                     latest_->result_seq == it->second.value("result_seq", std::uint64_t{0});
-      }
-      if (job.session_file || !job.bytes.empty() || job.result_file ||
-          (job.close && s.log.is_open()))
+      if (job.session_file || !job.bytes.empty() || (job.close && s.log.is_open()))
         jobs.push_back(std::move(job));
     }
+    for (const auto& [key, content] : unsaved_documents_) documents.push_back(key);
   }
-  if (jobs.empty()) return false;
+  if (jobs.empty() && documents.empty()) return false;
 
   std::vector<std::string> errors;
   std::vector<std::string> rewritten;  // what the rewrites did, for /status and the log
@@ -141,7 +131,7 @@ bool SessionStore::sync_pass() {
   for (Job& job : jobs) {
     Stored& s = *job.session;
     bool directory_ok = true;
-    if (job.session_file || job.result_file || job.rewrite) {
+    if (job.session_file || job.rewrite) {
       if (auto error = storage::make_directory(state_dir_.session_directory(s.id))) {
         errors.push_back(*error);
         directory_ok = false;
@@ -194,21 +184,10 @@ bool SessionStore::sync_pass() {
       deleted_found = true;
     }
     if (job.close && job.written == job.bytes.size()) s.log.close();
-    if (directory_ok && job.result_file) {
-      const std::string text = job.result_file->dump(2) + "\n";
-      std::optional<std::string> error =
-          storage::write_file_atomic(state_dir_.session_file(s.id, StateDir::kResultFile), text);
-      if (!error && job.latest) {
-        json latest = *job.result_file;
-        latest["session_id"] = s.id;
-        error = storage::write_file_atomic(state_dir_.latest_result_file(), latest.dump(2) + "\n");
-      }
-      if (error)
-        errors.push_back(*error);
-      else
-        job.result_saved = true;
-    }
   }
+  // After session.json, which says the session has a result.
+  for (const auto& [session_id, kind] : documents)
+    if (auto error = write_document(session_id, *kind)) errors.push_back(*error);
 
   std::lock_guard lock(mutex_);
   for (Job& job : jobs) {
@@ -223,15 +202,6 @@ bool SessionStore::sync_pass() {
       s.log.close();
       log::error("storage: giving up on the samples file of session " + s.id +
                  "; its samples are kept in memory only");
-    }
-    if (job.result_saved) {
-      const auto it = unsaved_results_.find(s.id);
-      // Unless a newer fit of the session came in meanwhile (sync writes that one next).
-      if (it != unsaved_results_.end() && it->second == *job.result_file) {
-        unsaved_results_.erase(it);
-        if (!storage_was_ok)
-          log::notice("storage: saved the result of session " + s.id + " written late");
-      }
     }
   }
   for (const auto& error : errors) storage_failed_locked(error);
@@ -450,10 +420,10 @@ std::uint64_t SessionStore::store_result_locked(const std::string& session_id, c
   s->fitted_at = utc_iso8601(SystemClock::now());
   latest_ = LatestResult{s->id, s->fitted_at, verdict, seq, result};
   s->adopt_result_coverage(result);  // the history says what the result says
-  const json session_file = {
-      {"result_seq", seq}, {"fitted_at", s->fitted_at}, {"verdict", verdict}, {"result", result}};
-  unsaved_results_[s->id] = session_file;  // until sync() has written it
-  changed_locked(*s);                      // has_result
+  json content = sequenced_document_json(kFitDocument, seq, s->fitted_at, result);
+  content["verdict"] = verdict;
+  unsaved_documents_[{s->id, &kFitDocument}] = std::move(content);  // until it is written
+  changed_locked(*s);                                               // has_result
   return seq;
 }
 
@@ -469,10 +439,6 @@ void SessionStore::adopt_live_coverage(const std::string& session_id,
 
 std::uint64_t SessionStore::store_verification(const std::string& session_id,
                                                const json& verification) {
-  // The writer's lock around both: two verifications of a session reach the disk in result_seq
-  // order, so the file holds the newest and a restart resumes above it.
-  std::lock_guard writer(write_mutex_);
-  json content;
   std::uint64_t seq = 0;
   {
     std::lock_guard lock(mutex_);
@@ -482,11 +448,54 @@ std::uint64_t SessionStore::store_verification(const std::string& session_id,
     s->verification = verification;
     s->verification_seq = seq;
     s->verified_at = utc_iso8601(SystemClock::now());
-    content = {
-        {"result_seq", seq}, {"verified_at", s->verified_at}, {"verification", verification}};
+    unsaved_documents_[{s->id, &kVerificationDocument}] =
+        sequenced_document_json(kVerificationDocument, seq, s->verified_at, verification);
   }
-  store_document(session_id, StateDir::kVerificationFile, content);
+  // Written now, without write_mutex_: a sync pass stuck on samples does not hold up the reply.
+  // A failed write stays unsaved, and every sync pass tries it again.
+  if (auto error = write_document(session_id, kVerificationDocument)) {
+    std::lock_guard lock(mutex_);
+    storage_failed_locked(*error);
+  }
   return seq;
+}
+
+std::optional<std::string> SessionStore::write_document(const std::string& session_id,
+                                                        const SequencedDocument& kind) {
+  // One writer at a time, and it writes what is unsaved when it starts: of two stores of one
+  // document the file ends with the newer, whichever thread gets here first.
+  std::lock_guard writing(document_mutex_);
+  json content;
+  bool latest = false;
+  {
+    std::lock_guard lock(mutex_);
+    const auto it = unsaved_documents_.find({session_id, &kind});
+    if (it == unsaved_documents_.end()) return std::nullopt;  // written meanwhile
+    content = it->second;
+    // latest_result.json names the newest fit only: an older result must not replace it.
+    latest = &kind == &kFitDocument && latest_ && latest_->session_id == session_id &&
+             latest_->result_seq == content.value("result_seq", std::uint64_t{0});
+  }
+  auto error = storage::make_directory(state_dir_.session_directory(session_id));
+  if (!error)
+    error = storage::write_file_atomic(state_dir_.session_file(session_id, kind.file),
+                                       content.dump(2) + "\n");
+  if (!error && latest) {
+    json latest_file = content;
+    latest_file["session_id"] = session_id;
+    error = storage::write_file_atomic(state_dir_.latest_result_file(), latest_file.dump(2) + "\n");
+  }
+  if (error) return error;
+  std::lock_guard lock(mutex_);
+  const auto it = unsaved_documents_.find({session_id, &kind});
+  // Unless a newer one came in meanwhile (its own store, or the next pass, writes that one).
+  if (it != unsaved_documents_.end() && it->second == content) {
+    unsaved_documents_.erase(it);
+    if (!storage_ok_)
+      log::notice("storage: saved the " + std::string(kind.key) + " of session " + session_id +
+                  " written late");
+  }
+  return std::nullopt;
 }
 
 bool SessionStore::store_document(const std::string& session_id, const std::string& name,
@@ -616,6 +625,10 @@ void SessionStore::load() {
       // sync() below rewrites a recovered session's session.json, unless a file of it could
       // not be read: what was read of it is not the session.
       if (entry.recovered && !entry.keep_files) changed_locked(*s);
+      // A verification numbered at load keeps its number: sync() writes it into the file.
+      if (entry.verification_numbered && !entry.keep_files)
+        unsaved_documents_[{s->id, &kVerificationDocument}] = sequenced_document_json(
+            kVerificationDocument, s->verification_seq, s->verified_at, *s->verification);
       sessions_.push_back(std::move(s));
     }
     latest_ = std::move(loaded.latest);
@@ -626,7 +639,7 @@ void SessionStore::load() {
     torn_lines_dropped_ = loaded.torn_lines_dropped;
     for (const auto& error : loaded.errors) storage_failed_locked(error);
   }
-  sync();  // the recovered sessions' session.json
+  sync();  // the recovered sessions' session.json, the verifications numbered at load
 }
 
 }  // namespace magcal::daemon

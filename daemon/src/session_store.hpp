@@ -1,12 +1,15 @@
 // SessionStore: the sessions of calibration samples, their persistence in the state dir and
 // their results. Thread-safe: the I/O thread adds samples and ticks, HTTP workers start, stop,
-// snapshot and store results. Two locks:
-//   mutex_        the sessions in memory; every public method takes it briefly and never does
-//                 disk I/O under it (so /status never waits for a disk).
-//   write_mutex_  the disk: sync() takes it, notes under mutex_ what is not on disk yet
-//                 (pending sample lines, session.json versions, results), writes and fsyncs
-//                 outside mutex_, then records the outcome under mutex_. Order: write_mutex_,
-//                 then mutex_; nothing takes write_mutex_ while holding mutex_.
+// snapshot and store results. Three locks:
+//   mutex_           the sessions in memory; every public method takes it briefly and never
+//                    does disk I/O under it (so /status never waits for a disk).
+//   write_mutex_     the disk: sync() takes it, notes under mutex_ what is not on disk yet
+//                    (pending sample lines, session.json versions, results), writes and fsyncs
+//                    outside mutex_, then records the outcome under mutex_.
+//   document_mutex_  one write of a result.json or verification.json (write_document), by a
+//                    sync pass or by store_verification, which so never waits for a whole pass
+//                    (samples, session.json), only for a document write in progress.
+// Order: write_mutex_, document_mutex_, mutex_; none is taken while holding a later one.
 // Fits and sample copies run on chunk views outside both. What one session is and how its
 // limits, coverage and rate behave is Session (session.hpp, no files); where the files are and
 // how they are read back and recovered is StateDir (state_dir.hpp); the store adds the writer's
@@ -22,6 +25,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -137,11 +141,12 @@ class SessionStore {
                            std::size_t samples_fitted);
 
   // Stores `session_id`'s latest verification with the next result_seq, and writes it
-  // (sessions/<id>/verification.json, replaced atomically; a failed write is logged and in
-  // /status storage). Returns its result_seq, 0 when the session is gone.
+  // (sessions/<id>/verification.json, replaced atomically) before returning, without waiting
+  // for a sync pass. A failed write is logged and in /status storage, and retried by every sync
+  // pass, as a fit's. Returns its result_seq, 0 when the session is gone.
   std::uint64_t store_verification(const std::string& session_id,
                                    const nlohmann::json& verification);
-  // Writes `document` as sessions/<id>/<name> (replaced atomically), as store_verification does.
+  // Writes `document` as sessions/<id>/<name> (replaced atomically), once; not a result.
   bool store_document(const std::string& session_id, const std::string& name,
                       const nlohmann::json& document);
 
@@ -163,6 +168,12 @@ class SessionStore {
   // One write of what is pending (under write_mutex_); true when it found a samples file
   // deleted, which the next pass rewrites.
   bool sync_pass();
+  // A result or verification of a session, by its kind's file.
+  using DocumentKey = std::pair<std::string, const SequencedDocument*>;
+  // Writes the unsaved document `kind` of `session_id` (latest_result.json too for the newest
+  // fit), under document_mutex_; nullopt when written or nothing was unsaved, else the error.
+  std::optional<std::string> write_document(const std::string& session_id,
+                                            const SequencedDocument& kind);
   Stored* current_locked();
   Stored* find_locked(const std::string& id);
   void stop_locked(Stored& session, const std::string& reason);
@@ -182,15 +193,17 @@ class SessionStore {
 
   const StateDir state_dir_;
   const std::uint64_t default_max_samples_;
-  std::mutex write_mutex_;  // held by sync() while it writes; see the header comment
+  std::mutex write_mutex_;     // held by sync() while it writes; see the header comment
+  std::mutex document_mutex_;  // held by write_document while it writes
   std::mutex mutex_;
   std::vector<std::unique_ptr<Stored>> sessions_;  // oldest first
   std::uint64_t next_session_number_ = 1;
   std::uint64_t result_seq_ = 0;
   std::uint64_t samples_total_ = 0;
   std::optional<LatestResult> latest_;
-  // Results whose files could not be written yet (session id -> result.json content).
-  std::map<std::string, nlohmann::json> unsaved_results_;
+  // Results and verifications not written yet (their file's content), until write_document
+  // has written them.
+  std::map<DocumentKey, nlohmann::json> unsaved_documents_;
   // storage health
   bool storage_ok_ = true;
   std::optional<std::string> storage_error_;

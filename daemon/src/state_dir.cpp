@@ -106,7 +106,42 @@ std::string set_aside(const fs::path& file, StateDir::Loaded& into) {
   return moved ? moved->string() : std::string("(rename failed)");
 }
 
+// One sequenced document as read back: its result_seq is missing only where the kind allows it.
+struct LoadedDocument {
+  json document;
+  std::optional<std::uint64_t> result_seq;
+  std::string made_at;
+};
+
+// `kind`'s file in `directory`: nullopt when it is absent or damaged (then set aside). Raises
+// the highest result_seq seen.
+std::optional<LoadedDocument> load_sequenced_document(const fs::path& directory,
+                                                      const SequencedDocument& kind,
+                                                      StateDir::Loaded& into) {
+  const fs::path file = directory / kind.file;
+  const auto text = storage::read_small_file(file);
+  if (!text) return std::nullopt;
+  const json stored = json::parse(*text, nullptr, false);
+  const bool wrapped =
+      stored.is_object() && stored.contains(kind.key) && stored[kind.key].is_object();
+  const auto seq = wrapped ? optional_field<std::uint64_t>(stored, "result_seq") : std::nullopt;
+  // A result_seq that is there must be a number, even where a missing one is allowed.
+  const bool seq_ok = seq || (kind.seq_may_be_missing && wrapped && !stored.contains("result_seq"));
+  if (!seq_ok) {
+    log::warning("state dir: " + file.string() + " is damaged; set aside as " +
+                 set_aside(file, into));
+    return std::nullopt;
+  }
+  if (seq) into.result_seq = std::max(into.result_seq, *seq);
+  return LoadedDocument{stored[kind.key], seq, string_field(stored, kind.time_key)};
+}
+
 }  // namespace
+
+json sequenced_document_json(const SequencedDocument& kind, std::uint64_t result_seq,
+                             const std::string& made_at, const json& document) {
+  return {{"result_seq", result_seq}, {kind.time_key, made_at}, {kind.key, document}};
+}
 
 storage::StatePath StateDir::session_directory(const std::string& id) const {
   return {root_, fs::path("sessions") / id};
@@ -182,36 +217,16 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
   }
   s.collecting = needs_recovery;  // sorted out in load_samples() once the newest is known
 
-  const fs::path result_file = directory / kResultFile;
-  if (const auto result_text = storage::read_small_file(result_file)) {
-    const json stored = json::parse(*result_text, nullptr, false);
-    if (stored.is_object() && stored.contains("result") && stored["result"].is_object() &&
-        stored.contains("result_seq") && stored["result_seq"].is_number_unsigned()) {
-      s.result = stored["result"];
-      s.result_seq = stored["result_seq"].get<std::uint64_t>();
-      s.fitted_at = string_field(stored, "fitted_at");
-      into.result_seq = std::max(into.result_seq, s.result_seq);
-    } else {
-      log::warning("state dir: " + result_file.string() + " is damaged; set aside as " +
-                   set_aside(result_file, into));
-    }
+  if (auto fit = load_sequenced_document(directory, kFitDocument, into)) {
+    s.result = std::move(fit->document);
+    s.result_seq = *fit->result_seq;
+    s.fitted_at = std::move(fit->made_at);
   }
-  const fs::path verification_file = directory / kVerificationFile;
-  if (const auto verification_text = storage::read_small_file(verification_file)) {
-    const json stored = json::parse(*verification_text, nullptr, false);
-    if (stored.is_object() && stored.contains("verification") &&
-        stored["verification"].is_object()) {
-      // A file written before verifications had a result_seq is kept but was never a result.
-      if (stored.contains("result_seq") && stored["result_seq"].is_number_unsigned()) {
-        s.verification = stored["verification"];
-        s.verification_seq = stored["result_seq"].get<std::uint64_t>();
-        s.verified_at = string_field(stored, "verified_at");
-        into.result_seq = std::max(into.result_seq, s.verification_seq);
-      }
-    } else {
-      log::warning("state dir: " + verification_file.string() + " is damaged; set aside as " +
-                   set_aside(verification_file, into));
-    }
+  if (auto verification = load_sequenced_document(directory, kVerificationDocument, into)) {
+    s.verification = std::move(verification->document);
+    s.verification_seq = verification->result_seq.value_or(0);
+    entry.verification_numbered = !verification->result_seq;  // numbered in load()
+    s.verified_at = std::move(verification->made_at);
   }
   if (s.number < kCounterCeiling)
     into.next_session_number = std::max(into.next_session_number, s.number + 1);
@@ -333,6 +348,17 @@ StateDir::Loaded StateDir::load() const {
       load_samples(loaded.sessions[index], newest, loaded);
   }
   load_latest_result(loaded);
+  // Above every stored result_seq (latest_result.json's too), in the order just sorted: the
+  // same numbers at every start until they are written back.
+  for (auto& entry : loaded.sessions) {
+    Session& s = entry.session;
+    if (!entry.verification_numbered) continue;
+    s.verification_seq = ++loaded.result_seq;
+    entry.verification_numbered = true;
+    log::notice("state dir: the verification of session " + s.id +
+                " had no result_seq (written before verifications had one); numbered " +
+                std::to_string(s.verification_seq));
+  }
   log::info("state dir " + root_.string() + ": " + std::to_string(loaded.sessions.size()) +
             " sessions" + (loaded.latest ? ", latest result of " + loaded.latest->session_id : ""));
   return loaded;

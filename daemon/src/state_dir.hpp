@@ -8,7 +8,8 @@
 //   sessions/<id>/samples.csv    "x,y,z" header, one sample a line, appended, fdatasync'd <= 0.5 s
 //   sessions/<id>/result.json    that session's latest fit {result_seq, fitted_at, verdict, result}
 //   sessions/<id>/verification.json  its latest verification (POST /verify) against a calibration
-//                                {result_seq, verified_at, verification}
+//                                {result_seq, verified_at, verification}; one written before
+//                                verifications had a result_seq is numbered at load (load())
 //   latest_result.json           the newest fit of any session {session_id, ..., result}
 //   on-result/<result_seq>.json  a run file of the on-result hook (ResultHook; not read here)
 // Damaged files are renamed "<name>.corrupt-<time>", logged and listed in /status.
@@ -58,6 +59,8 @@ class StateDir {
       Session session;
       bool recovered = false;   // rebuilt or stopped at load: its session.json must be rewritten
       bool keep_files = false;  // a file of it could not be read: write nothing of it at load
+      // Its verification.json had no result_seq: load() numbered it; write that back.
+      bool verification_numbered = false;
     };
     std::vector<Entry> sessions;  // oldest first by recorded start; only the newest has samples
     std::optional<LatestResult> latest;
@@ -72,6 +75,9 @@ class StateDir {
   // Reads the sessions, the newest session's samples and the results. Never throws for bad
   // files: each is set aside, logged and listed in Loaded::set_aside; a file that is there but
   // cannot be read (EACCES) is left alone, logged and listed in Loaded::unreadable.
+  // A verification.json without a result_seq (written before verifications had one) gets the
+  // next numbers above every stored one, in the sessions' order (oldest first), so /results
+  // shows it once, to a collector too; Entry::verification_numbered asks to write that back.
   Loaded load() const;
 
  private:
@@ -81,5 +87,23 @@ class StateDir {
 
   const std::filesystem::path root_;
 };
+
+// A session's document kept with the result_seq it was made under:
+// {"result_seq": N, <time_key>: "ISO 8601 UTC", <key>: {...}} (result.json adds "verdict").
+// The one description of each, read by StateDir::load and written by SessionStore.
+struct SequencedDocument {
+  const char* file;         // in the session's directory
+  const char* key;          // the document's field
+  const char* time_key;     // when it was made
+  bool seq_may_be_missing;  // files from before it had a result_seq exist: load them unnumbered
+};
+inline constexpr SequencedDocument kFitDocument{StateDir::kResultFile, "result", "fitted_at",
+                                                false};
+inline constexpr SequencedDocument kVerificationDocument{StateDir::kVerificationFile,
+                                                         "verification", "verified_at", true};
+
+// The file's content for `document`; StateDir::load reads it back.
+nlohmann::json sequenced_document_json(const SequencedDocument& kind, std::uint64_t result_seq,
+                                       const std::string& made_at, const nlohmann::json& document);
 
 }  // namespace magcal::daemon
