@@ -189,6 +189,52 @@ TEST_F(Fleet, AVerificationIsAResultOfItsOwnForTheCollectorAndTheHookAcrossARest
   EXPECT_EQ(third["results"][0]["result_seq"], 3);
 }
 
+TEST_F(Fleet, AVerificationStoredBeforeVerificationsHadAResultSeqIsNumberedOnceAndListed) {
+  std::string calibrated, rotation;
+  json verification;
+  {
+    auto d = daemon("sim:rate=500,seed=51");
+    calibrated = collect(*d, 2000);
+    ASSERT_EQ(d->post("/fit").status, 200);
+    rotation = collect(*d, 2000);
+    const auto v = d->post("/verify", R"({"calibration": ")" + calibrated + R"("})");
+    ASSERT_EQ(v.status, 200) << v.body;
+    verification = v.json();
+  }
+  // As a daemon before verifications had a result_seq wrote it.
+  const fs::path file = state() / "sessions" / rotation / "verification.json";
+  write_text(file,
+             json{{"verified_at", "2026-12-01T08:00:00Z"}, {"verification", verification}}.dump(2));
+  std::uint64_t numbered = 0;
+  {
+    auto d = daemon("sim:rate=500,seed=52");
+    const json all = d->get("/results?since=0").json();
+    ASSERT_EQ(all["results"].size(), 2u) << all.dump(2) << d->log_text();
+    EXPECT_EQ(all["results"][0]["kind"], "fit");
+    const json& entry = all["results"][1];
+    EXPECT_EQ(entry["kind"], "verification");
+    EXPECT_EQ(entry["session_id"], rotation);
+    EXPECT_EQ(entry["verified_at"], "2026-12-01T08:00:00Z");
+    EXPECT_EQ(entry["verification"], verification);
+    // Above every stored result_seq (the fit's 1), and written back into the file.
+    EXPECT_EQ(entry["result_seq"], 2);
+    numbered = entry["result_seq"].get<std::uint64_t>();
+    EXPECT_EQ(all["next_since"], numbered);
+    EXPECT_NE(d->log_text().find("had no result_seq"), std::string::npos) << d->log_text();
+    ASSERT_TRUE(
+        wait_until([&] { return read_text(file).find("result_seq") != std::string::npos; }, 10s));
+    EXPECT_EQ(json::parse(read_text(file))["result_seq"], numbered);
+    EXPECT_EQ(d->status()["storage"]["set_aside"].size(), 0u);
+  }
+  // The next start keeps that number: a collector sees it once.
+  auto d = daemon("sim:rate=500,seed=53");
+  const json again = d->get("/results?since=0").json();
+  ASSERT_EQ(again["results"].size(), 2u) << again.dump(2);
+  EXPECT_EQ(again["results"][1]["result_seq"], numbered);
+  EXPECT_EQ(d->get("/results?since=" + std::to_string(numbered)).json()["results"].size(), 0u);
+  EXPECT_EQ(d->log_text().find("had no result_seq"), std::string::npos) << d->log_text();
+}
+
 TEST_F(Fleet, VerifyANamedSessionAppliesTheCalibrationToThatSessionsSamples) {
   std::string calibrated, rotation, current;
   double rms_before = 0;
