@@ -10,9 +10,13 @@
 // in memory, no crash; when space returns the daemon writes everything it held (no hole).
 #include <fcntl.h>
 #include <sched.h>
+#include <sys/ioctl.h>
 #include <sys/mount.h>
+#include <sys/stat.h>
 
+#include <atomic>
 #include <cstring>
+#include <thread>
 
 #include "fault_support.hpp"
 
@@ -235,6 +239,138 @@ TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable
   daemon->start();
   ASSERT_TRUE(daemon->wait_healthy());
   EXPECT_EQ(daemon->get("/result").json(), served);
+}
+
+// A verification made while the state dir is read-only is answered, reported like any failed
+// write, and written by a later sync pass once the dir takes writes, as a fit made then is.
+TEST(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {
+  const std::string no_namespace = enter_private_mount_namespace();
+  ASSERT_EQ(no_namespace, "") << "this test needs CAP_SYS_ADMIN to mount a tmpfs";
+  TempDir dir("magcal-erofs-verify");
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  TinyTmpfs tmpfs(state, "4m");
+  ASSERT_EQ(tmpfs.error(), "");
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state);
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201);
+  const std::string id = started.json()["id"];
+  Bridge bridge(73);
+  bridge.send(pty, 500);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  const fs::path file = state / "sessions" / id / "verification.json";
+
+  ASSERT_EQ(tmpfs.remount(/*read_only=*/true), "");
+  const auto verified = daemon->post("/verify", R"({"calibration": "latest"})");
+  ASSERT_EQ(verified.status, 200) << verified.body;
+  const json storage = daemon->status()["storage"];
+  EXPECT_EQ(storage["ok"], false) << storage.dump();
+  EXPECT_NE(storage["error"].get<std::string>().find("Read-only file system"), std::string::npos)
+      << storage.dump();
+  EXPECT_FALSE(fs::exists(file));
+
+  ASSERT_EQ(tmpfs.remount(/*read_only=*/false), "");
+  ASSERT_TRUE(wait_until([&] { return fs::exists(file); }, 5s))
+      << "the verification was never written\n"
+      << daemon->log_text();
+  const json saved = json::parse(read_text(file));
+  EXPECT_EQ(saved["result_seq"], 2);
+  EXPECT_EQ(saved["verification"], verified.json());
+  EXPECT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 5s));
+  EXPECT_NE(daemon->log_text().find("saved the verification of session " + id + " written late"),
+            std::string::npos)
+      << daemon->log_text();
+
+  // And it is the session's verification after a restart.
+  daemon->send_signal(SIGTERM);
+  ASSERT_TRUE(daemon->wait_exit(5s).has_value());
+  daemon->start();
+  ASSERT_TRUE(daemon->wait_healthy());
+  const json results = daemon->get("/results?since=1").json();
+  ASSERT_EQ(results["results"].size(), 1u) << results.dump();
+  EXPECT_EQ(results["results"][0]["verification"], verified.json());
+}
+
+// A sync pass stuck in a write (the rewrite of a deleted samples.csv into a FIFO nobody reads,
+// standing in for a disk that hangs) holds the writer's lock. POST /verify must still be
+// answered, its file written, while that pass is stuck; and nothing is lost once it goes on.
+TEST(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
+  TempDir dir("magcal-stuck");
+  const fs::path state = dir.path() / "state";
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state);
+  // A fitted session to verify, then a collecting one whose samples rewrite gets stuck.
+  const auto first = daemon->post("/start");
+  ASSERT_EQ(first.status, 201);
+  const std::string fitted = first.json()["id"];
+  Bridge calibration_bridge(91);
+  calibration_bridge.send(pty, 500);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  const auto second = daemon->post("/start");
+  ASSERT_EQ(second.status, 201);
+  const std::string collecting = second.json()["id"];
+  const fs::path session_dir = state / "sessions" / collecting;
+  Bridge bridge(92);
+  // ~8 KB of sample lines: any rewrite of them overfills the FIFO's 4 KiB below.
+  bridge.send(pty, 600);
+  ASSERT_TRUE(wait_until(
+      [&] { return parse_samples_csv(read_text(session_dir / "samples.csv")).size() == 600; }, 5s));
+
+  // The rewrite's temp file is a FIFO whose one-page buffer we never read while the pass runs.
+  const fs::path fifo = session_dir / "samples.csv.tmp";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0) << std::strerror(errno);
+  const int reader = ::open(fifo.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  ASSERT_GE(reader, 0) << std::strerror(errno);
+  const int capacity = ::fcntl(reader, F_SETPIPE_SZ, 4096);
+  ASSERT_GT(capacity, 0) << std::strerror(errno);
+  const auto buffered = [&] {
+    int bytes = 0;
+    return ::ioctl(reader, FIONREAD, &bytes) == 0 ? bytes : -1;
+  };
+  fs::remove(session_dir / "samples.csv");
+  bridge.send(pty, 200);  // written to the deleted file: the next pass finds it and rewrites
+  ASSERT_TRUE(wait_until([&] { return buffered() == capacity; }, 10s))
+      << "the rewrite never filled the FIFO: " << buffered() << " of " << capacity << " bytes\n"
+      << daemon->log_text();
+
+  // The pass is stuck in write() with the writer's lock; the verify must not wait for it.
+  std::atomic<bool> answered{false};
+  HttpResult verified;
+  std::thread verify([&] {
+    verified = daemon->post("/verify", json{{"calibration", fitted}, {"session", fitted}}.dump());
+    answered = true;
+  });
+  const bool answered_while_stuck = wait_until([&] { return answered.load(); }, 30s);
+  const bool still_stuck = buffered() == capacity;
+  // Let the pass go on whatever happened: read the FIFO until the daemon closes it.
+  const int flags = ::fcntl(reader, F_GETFL);
+  ::fcntl(reader, F_SETFL, flags & ~O_NONBLOCK);
+  char drain[4096];
+  while (::read(reader, drain, sizeof drain) > 0) {
+  }
+  ::close(reader);
+  verify.join();
+  ASSERT_TRUE(answered_while_stuck) << "POST /verify waited for the stuck sync pass";
+  EXPECT_TRUE(still_stuck);
+  ASSERT_EQ(verified.status, 200) << verified.body;
+  const json saved = json::parse(read_text(state / "sessions" / fitted / "verification.json"));
+  EXPECT_EQ(saved["verification"], verified.json());
+  EXPECT_EQ(saved["result_seq"], 2);
+
+  // The stuck rewrite failed (a FIFO cannot be synced) and the next one wrote every sample.
+  bridge.send(pty, 100);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 900; }, 10s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  EXPECT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 5s))
+      << daemon->status()["storage"].dump();
+  EXPECT_EQ(parse_samples_csv(read_text(session_dir / "samples.csv")), bridge.sent())
+      << "samples.csv has a hole or extra lines";
+  EXPECT_TRUE(daemon->running());
 }
 
 // rm -rf of the collecting session's directory: the daemon's open samples.csv loses its name,
