@@ -72,55 +72,26 @@ void SessionStore::sync() {
   if (sync_pass()) sync_pass();
 }
 
+// What one session needs written, taken under mutex_, written outside it.
+struct SessionStore::SyncJob {
+  Stored* session = nullptr;
+  std::optional<std::string> session_file;    // session.json content
+  std::uint64_t version = 0;                  // ... of this version
+  bool open_files = false;                    // create the dir and open samples.csv first
+  std::optional<SampleChunks::View> rewrite;  // samples.csv was deleted: write these anew
+  std::string bytes;                          // sample lines to append
+  std::size_t written = 0;                    // ... of which reached the file
+  bool close = false;                         // close samples.csv once all is written
+  bool session_saved = false;
+};
+
 bool SessionStore::sync_pass() {
-  // What one session needs written, taken under mutex_, written outside it.
-  struct Job {
-    Stored* session = nullptr;
-    std::optional<std::string> session_file;    // session.json content
-    std::uint64_t version = 0;                  // ... of this version
-    bool open_files = false;                    // create the dir and open samples.csv first
-    std::optional<SampleChunks::View> rewrite;  // samples.csv was deleted: write these anew
-    std::string bytes;                          // sample lines to append
-    std::size_t written = 0;                    // ... of which reached the file
-    bool close = false;                         // close samples.csv once all is written
-    bool session_saved = false;
-  };
-  std::vector<Job> jobs;
+  std::vector<SyncJob> jobs;
   std::vector<DocumentKey> documents;  // results and verifications not on disk yet
   {
     std::lock_guard lock(mutex_);
-    for (auto& owned : sessions_) {
-      Stored& s = *owned;
-      Job job;
-      job.session = &s;
-      job.open_files =
-          !s.files_ready && !s.log_broken && !s.log_deleted && (s.collecting || !s.pending.empty());
-      if (s.log_deleted) {
-        // Every sample of the session is in memory: the new file gets them all, so what waited
-        // for the old one is not written twice.
-        if (s.samples.size() == s.sample_count) {
-          job.rewrite = s.samples.view(0, SIZE_MAX);
-          s.pending.clear();
-        } else if (!s.log_broken) {
-          s.log_broken = true;
-          s.pending.clear();
-          log::error("storage: the samples file of session " + s.id +
-                     " was deleted and its samples are no longer all in memory; it is not "
-                     "rewritten");
-        }
-      }
-      if (s.version != s.saved_version || job.open_files || job.rewrite) {
-        json saved = s.to_json();
-        saved["format_version"] = 1;
-        job.session_file = saved.dump(2) + "\n";
-        job.version = s.version;
-      }
-      if (!s.log_broken) job.bytes = std::move(s.pending);
-      s.pending.clear();
-      job.close = s.close_log;
-      if (job.session_file || !job.bytes.empty() || (job.close && s.log.is_open()))
-        jobs.push_back(std::move(job));
-    }
+    for (auto& owned : sessions_)
+      if (auto job = take_sync_job_locked(*owned)) jobs.push_back(std::move(*job));
     for (const auto& [key, content] : unsaved_documents_) documents.push_back(key);
   }
   if (jobs.empty() && documents.empty()) return false;
@@ -128,82 +99,13 @@ bool SessionStore::sync_pass() {
   std::vector<std::string> errors;
   std::vector<std::string> rewritten;  // what the rewrites did, for /status and the log
   bool deleted_found = false;
-  for (Job& job : jobs) {
-    Stored& s = *job.session;
-    bool directory_ok = true;
-    if (job.session_file || job.rewrite) {
-      if (auto error = storage::make_directory(state_dir_.session_directory(s.id))) {
-        errors.push_back(*error);
-        directory_ok = false;
-      }
-    }
-    if (directory_ok && job.session_file) {
-      if (auto error = storage::write_file_atomic(
-              state_dir_.session_file(s.id, StateDir::kSessionFile), *job.session_file))
-        errors.push_back(*error);
-      else
-        job.session_saved = true;
-    }
-    if (job.open_files && job.session_saved) {
-      if (auto error = s.log.open(state_dir_.session_file(s.id, StateDir::kSamplesFile)))
-        errors.push_back(*error);
-      else
-        s.files_ready = true;
-    }
-    if (job.rewrite && job.session_saved) {
-      const SampleChunks::View& view = *job.rewrite;
-      std::size_t next = view.from();
-      const auto next_block = [&](std::string& block) {
-        for (const std::size_t end = std::min(next + 4096, view.to()); next < end; ++next)
-          storage::append_sample_line(block, view[next]);
-        return next < view.to();
-      };
-      const storage::StatePath file = state_dir_.session_file(s.id, StateDir::kSamplesFile);
-      if (auto error = s.log.replace(file, next_block)) {
-        errors.push_back(*error);
-      } else {
-        s.files_ready = true;
-        s.log_deleted = false;
-        rewritten.push_back(file.full().string() + " of session " + s.id +
-                            " was deleted under magcald; rewritten with its " +
-                            std::to_string(view.size()) + " samples from memory");
-      }
-    }
-    if (s.files_ready && !job.bytes.empty()) {
-      if (auto error = s.log.write_synced(job.bytes, job.written)) errors.push_back(*error);
-    }
-    // Checked after each write: a deleted file takes writes without an error, and loses them.
-    if (s.files_ready && s.log.is_open() && s.log.unlinked()) {
-      errors.push_back(state_dir_.session_file(s.id, StateDir::kSamplesFile).full().string() +
-                       " of session " + s.id +
-                       " was deleted while open; rewriting it from the samples in memory");
-      s.log.close();
-      s.files_ready = false;
-      s.log_deleted = true;
-      job.written = job.bytes.size();  // the rewrite writes every sample held
-      deleted_found = true;
-    }
-    if (job.close && job.written == job.bytes.size()) s.log.close();
-  }
+  for (SyncJob& job : jobs) deleted_found |= write_session_files(job, errors, rewritten);
   // After session.json, which says the session has a result.
   for (const auto& [session_id, kind] : documents)
     if (auto error = write_document(session_id, *kind)) errors.push_back(*error);
 
   std::lock_guard lock(mutex_);
-  for (Job& job : jobs) {
-    Stored& s = *job.session;
-    if (job.session_saved) s.saved_version = std::max(s.saved_version, job.version);
-    // Unwritten bytes go back in front of what arrived meanwhile: the file never gets a hole.
-    if (job.written < job.bytes.size()) s.pending.insert(0, job.bytes, job.written);
-    if (s.pending.size() > kMaxPendingBytes) {
-      s.pending.clear();
-      s.pending.shrink_to_fit();
-      s.log_broken = true;
-      s.log.close();
-      log::error("storage: giving up on the samples file of session " + s.id +
-                 "; its samples are kept in memory only");
-    }
-  }
+  for (SyncJob& job : jobs) record_sync_job_locked(job);
   for (const auto& error : errors) storage_failed_locked(error);
   for (auto& message : rewritten) {
     log::warning("storage: " + message);
@@ -211,6 +113,118 @@ bool SessionStore::sync_pass() {
   }
   if (errors.empty()) storage_succeeded_locked();
   return deleted_found;
+}
+
+std::optional<SessionStore::SyncJob> SessionStore::take_sync_job_locked(Stored& s) {
+  SyncJob job;
+  job.session = &s;
+  job.open_files =
+      !s.files_ready && !s.log_broken && !s.log_deleted && (s.collecting || !s.pending.empty());
+  if (s.log_deleted) {
+    // Every sample of the session is in memory: the new file gets them all, so what waited
+    // for the old one is not written twice.
+    if (s.samples.size() == s.sample_count) {
+      job.rewrite = s.samples.view(0, SIZE_MAX);
+      s.pending.clear();
+    } else if (!s.log_broken) {
+      s.log_broken = true;
+      s.pending.clear();
+      log::error("storage: the samples file of session " + s.id +
+                 " was deleted and its samples are no longer all in memory; it is not "
+                 "rewritten");
+    }
+  }
+  if (s.version != s.saved_version || job.open_files || job.rewrite) {
+    json saved = s.to_json();
+    saved["format_version"] = 1;
+    job.session_file = saved.dump(2) + "\n";
+    job.version = s.version;
+  }
+  if (!s.log_broken) job.bytes = std::move(s.pending);
+  s.pending.clear();
+  job.close = s.close_log;
+  if (job.session_file || !job.bytes.empty() || (job.close && s.log.is_open())) return job;
+  return std::nullopt;
+}
+
+bool SessionStore::write_session_files(SyncJob& job, std::vector<std::string>& errors,
+                                       std::vector<std::string>& rewritten) {
+  Stored& s = *job.session;
+  bool directory_ok = true;
+  if (job.session_file || job.rewrite) {
+    if (auto error = storage::make_directory(state_dir_.session_directory(s.id))) {
+      errors.push_back(*error);
+      directory_ok = false;
+    }
+  }
+  if (directory_ok && job.session_file) {
+    if (auto error = storage::write_file_atomic(
+            state_dir_.session_file(s.id, StateDir::kSessionFile), *job.session_file))
+      errors.push_back(*error);
+    else
+      job.session_saved = true;
+  }
+  if (job.open_files && job.session_saved) {
+    if (auto error = s.log.open(state_dir_.session_file(s.id, StateDir::kSamplesFile)))
+      errors.push_back(*error);
+    else
+      s.files_ready = true;
+  }
+  if (job.rewrite && job.session_saved) rewrite_samples(job, errors, rewritten);
+  if (s.files_ready && !job.bytes.empty()) {
+    if (auto error = s.log.write_synced(job.bytes, job.written)) errors.push_back(*error);
+  }
+  // Checked after each write: a deleted file takes writes without an error, and loses them.
+  bool deleted_found = false;
+  if (s.files_ready && s.log.is_open() && s.log.unlinked()) {
+    errors.push_back(state_dir_.session_file(s.id, StateDir::kSamplesFile).full().string() +
+                     " of session " + s.id +
+                     " was deleted while open; rewriting it from the samples in memory");
+    s.log.close();
+    s.files_ready = false;
+    s.log_deleted = true;
+    job.written = job.bytes.size();  // the rewrite writes every sample held
+    deleted_found = true;
+  }
+  if (job.close && job.written == job.bytes.size()) s.log.close();
+  return deleted_found;
+}
+
+void SessionStore::rewrite_samples(SyncJob& job, std::vector<std::string>& errors,
+                                   std::vector<std::string>& rewritten) {
+  Stored& s = *job.session;
+  const SampleChunks::View& view = *job.rewrite;
+  std::size_t next = view.from();
+  const auto next_block = [&](std::string& block) {
+    for (const std::size_t end = std::min(next + 4096, view.to()); next < end; ++next)
+      storage::append_sample_line(block, view[next]);
+    return next < view.to();
+  };
+  const storage::StatePath file = state_dir_.session_file(s.id, StateDir::kSamplesFile);
+  if (auto error = s.log.replace(file, next_block)) {
+    errors.push_back(*error);
+    return;
+  }
+  s.files_ready = true;
+  s.log_deleted = false;
+  rewritten.push_back(file.full().string() + " of session " + s.id +
+                      " was deleted under magcald; rewritten with its " +
+                      std::to_string(view.size()) + " samples from memory");
+}
+
+void SessionStore::record_sync_job_locked(SyncJob& job) {
+  Stored& s = *job.session;
+  if (job.session_saved) s.saved_version = std::max(s.saved_version, job.version);
+  // Unwritten bytes go back in front of what arrived meanwhile: the file never gets a hole.
+  if (job.written < job.bytes.size()) s.pending.insert(0, job.bytes, job.written);
+  if (s.pending.size() > kMaxPendingBytes) {
+    s.pending.clear();
+    s.pending.shrink_to_fit();
+    s.log_broken = true;
+    s.log.close();
+    log::error("storage: giving up on the samples file of session " + s.id +
+               "; its samples are kept in memory only");
+  }
 }
 
 void SessionStore::stop_locked(Stored& s, const std::string& reason) {

@@ -165,9 +165,21 @@ class SessionStore {
 
  private:
   struct Stored;
-  // One write of what is pending (under write_mutex_); true when it found a samples file
-  // deleted, which the next pass rewrites.
+  struct SyncJob;
+  // One write of what is pending (under write_mutex_): take each session's job under mutex_,
+  // write its files, then the unsaved documents, and record the outcome under mutex_; true
+  // when it found a samples file deleted, which the next pass rewrites.
   bool sync_pass();
+  // What `session` needs written (its pending bytes move into the job); nullopt for nothing.
+  std::optional<SyncJob> take_sync_job_locked(Stored& session);
+  // Its directory, session.json, samples.csv (opened, rewritten or appended to); true when
+  // samples.csv turned out deleted while open.
+  bool write_session_files(SyncJob& job, std::vector<std::string>& errors,
+                           std::vector<std::string>& rewritten);
+  void rewrite_samples(SyncJob& job, std::vector<std::string>& errors,
+                       std::vector<std::string>& rewritten);
+  // What reached the disk: session.json's version, unwritten bytes back in front.
+  void record_sync_job_locked(SyncJob& job);
   // A result or verification of a session, by its kind's file.
   using DocumentKey = std::pair<std::string, const SequencedDocument*>;
   // Writes the unsaved document `kind` of `session_id` (latest_result.json too for the newest
