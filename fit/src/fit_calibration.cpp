@@ -778,6 +778,7 @@ detail::VerdictFacts facts_of(const FitResult& r, double planarity, int replicat
   f.relative_stddev = r.relative_stddev;
   f.outlier_share = static_cast<double>(r.outliers) / static_cast<double>(r.samples_total);
   f.condition_number = r.condition_number;
+  f.units = units;
   if (const auto per_unit = detail::microtesla_per_unit(units)) {
     f.field_ut = r.field_radius * *per_unit;
   }

@@ -1,7 +1,9 @@
 // The verdict rules as one table, row for row the table in fit/README.md, "Verdict".
 #include "verdict.hpp"
 
+#include <algorithm>
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <limits>
 #include <string>
@@ -53,6 +55,19 @@ double field_excess(const VerdictFacts& f) {
   return std::max(kEarthFieldMinMicrotesla / *f.field_ut, *f.field_ut / kEarthFieldMaxMicrotesla);
 }
 
+// "the fitted field is 0.482 gauss, outside Earth's 0.22-0.67 gauss": the field and Earth's
+// range in the fit's unit, the field to 0.1 uT's resolution in it. Only called with field_ut.
+std::string field_range_message(const VerdictFacts& f) {
+  const double ut_per_unit = microtesla_per_unit(f.units).value_or(1);
+  const int decimals = std::max(0, static_cast<int>(std::lround(std::log10(ut_per_unit))) + 1);
+  char range[64];
+  std::snprintf(range, sizeof range, "%g-%g", kEarthFieldMinMicrotesla / ut_per_unit,
+                kEarthFieldMaxMicrotesla / ut_per_unit);
+  const std::string unit = magcal::to_string(f.units);
+  return "the fitted field is " + fixed(f.field_ut.value_or(0) / ut_per_unit, decimals) + " " +
+         unit + ", outside Earth's " + range + " " + unit + ": a wrong unit or a disturbed site";
+}
+
 // Smaller is worse for coverage and planarity, so the table holds their negatives.
 const std::array<Rule, 7> kRules{{
     {IssueCode::low_coverage, [](const VerdictFacts& f) { return -f.coverage; }, -kCoverageMarginal,
@@ -96,12 +111,7 @@ const std::array<Rule, 7> kRules{{
        return "the ellipsoid's axes differ by a factor " + fixed(f.condition_number, 1) +
               ": soft iron this strong is unusual; check for magnetised parts next to the sensor";
      }},
-    {IssueCode::field_out_of_range, field_excess, 1.0, kNever,
-     [](const VerdictFacts& f) {
-       return "the fitted field is " + fixed(f.field_ut.value_or(0), 1) + " uT, outside Earth's " +
-              fixed(kEarthFieldMinMicrotesla, 0) + "-" + fixed(kEarthFieldMaxMicrotesla, 0) +
-              " uT: a wrong unit or a disturbed site";
-     }},
+    {IssueCode::field_out_of_range, field_excess, 1.0, kNever, field_range_message},
 }};
 
 }  // namespace

@@ -22,6 +22,7 @@ struct VerdictFacts {
   double outlier_share = 0;    // outliers / samples
   double condition_number = 1;
   std::optional<double> field_ut;  // fitted field in microtesla, when the unit says so
+  FitOptions::Units units = FitOptions::Units::unknown;  // the fit's, in which messages speak
 };
 
 // Microtesla per input unit, or nullopt when the unit is not a field unit (counts, unknown).

@@ -2,6 +2,9 @@
 // automatic model rule.
 #include <gtest/gtest.h>
 
+#include <regex>
+#include <utility>
+
 #include "fit_test_support.hpp"
 #include "magcal/fit/fit.hpp"
 
@@ -230,6 +233,31 @@ TEST(Verdict, FieldOutOfRangeForKnownUnits) {
   ASSERT_FALSE(implausible.result->issues.empty());
   EXPECT_EQ(implausible.result->issues.front().code, IssueCode::field_out_of_range);
   EXPECT_EQ(implausible.result->verdict, Verdict::marginal);
+}
+
+// The message speaks the fit's unit, the field and Earth's range alike, never uT beside gauss.
+// The field is 48 units (+- noise), printed to 0.1 uT's resolution in the unit.
+TEST(Verdict, FieldOutOfRangeIsWordedInTheFitsUnit) {
+  Truth truth;
+  truth.K = Eigen::Matrix3d::Identity() / 48.0;
+  truth.b = Eigen::Vector3d(5, -3, 2);
+  const auto samples = generate_samples(truth, 2000, 0.2, 28);
+  const std::pair<FitOptions::Units, const char*> cases[] = {
+      {FitOptions::Units::gauss,
+       R"(the fitted field is 4[78]\.\d{3} gauss, outside Earth's 0\.22-0\.67 gauss: .*)"},
+      {FitOptions::Units::milligauss,
+       R"(the fitted field is 4[78] mG, outside Earth's 220-670 mG: .*)"},
+  };
+  for (const auto& [units, pattern] : cases) {
+    FitOptions options;
+    options.units = units;
+    const auto outcome = fit_calibration(samples, options);
+    ASSERT_TRUE(outcome.ok());
+    ASSERT_FALSE(outcome.result->issues.empty());
+    const Issue& issue = outcome.result->issues.front();
+    EXPECT_EQ(issue.code, IssueCode::field_out_of_range);
+    EXPECT_TRUE(std::regex_match(issue.message, std::regex(pattern))) << issue.message;
+  }
 }
 
 TEST(Verdict, HighResidualMakesTheVerdictWorse) {
