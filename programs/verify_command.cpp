@@ -181,9 +181,7 @@ int run(int argc, char** argv) {
   } catch (const input::SampleFileError& error) {
     throw InputError(name + ": " + error.what());
   }
-  const report::Units stored_units =
-      report::parse_units(stored.value("units", std::string("unknown")))
-          .value_or(report::Units::unknown);
+  const report::Units stored_units = calibration.units;
   to_calibration_units(file.samples, sample_units(options.units, file, name), stored_units, name,
                        options.calibration);
   const fit::VerificationOutcome outcome =

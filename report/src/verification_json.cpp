@@ -100,7 +100,7 @@ AppliedCalibration calibration_from_json(const json& result) {
                              "calibration.K[" + std::to_string(r) + "]")
                        .transpose();
   check_k(out.K);
-  units_of(result);
+  out.units = units_of(result);
   if (!calibration.contains("b")) throw std::invalid_argument("result JSON has no 'calibration.b'");
   out.b = vector_of(calibration["b"], "calibration.b");
   if (calibration.contains("target_field")) {

@@ -102,6 +102,7 @@ TEST(VerificationJson, CarriesTheCalibrationUnchangedAndReadsItBack) {
   const auto applied = magcal::report::calibration_from_json(stored);
   EXPECT_TRUE(applied.K.isApprox(r.K));
   EXPECT_TRUE(applied.b.isApprox(r.b));
+  EXPECT_EQ(applied.units, magcal::Unit::counts);  // the one reading of "units"
   const auto outcome = magcal::fit::verify_calibration(r.samples, applied.K, applied.b, 1.0);
   ASSERT_TRUE(outcome.ok());
   const nlohmann::json v = magcal::report::verification_to_json(*outcome.result, stored);

@@ -10,15 +10,18 @@
 
 #include "magcal/fit/fit.hpp"
 #include "magcal/fit/verify.hpp"
+#include "magcal/units.hpp"
 
 namespace magcal::report {
 
-// K, b and the target field of a result JSON. Throws std::invalid_argument naming what is
-// missing or not finite (a result JSON from elsewhere is untrusted input).
+// K, b, the target field and the unit of a result JSON. Throws std::invalid_argument naming
+// what is missing or not finite, or a "units" magcal does not write (a result JSON from
+// elsewhere is untrusted input).
 struct AppliedCalibration {
   Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
   Eigen::Vector3d b = Eigen::Vector3d::Zero();
   double target_field = 1;
+  Unit units = Unit::unknown;  // "units" of the result; unknown when absent
 };
 AppliedCalibration calibration_from_json(const nlohmann::json& result_json);
 
