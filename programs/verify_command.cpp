@@ -39,13 +39,15 @@ constexpr const char* kVerifyAbout =
     "the sphere of the calibrated samples, their residuals against the target field and their\n"
     "coverage. Exit status: 0 verified (with --accept: passed), 1 the samples cannot verify\n"
     "anything (the refusal JSON is printed), 2 a usage or input error, 3 fails --accept, 4\n"
-    "the mean calibrated radius is more than 2 times off the calibration's target field: the\n"
-    "samples are most likely in another unit than the calibration (the verification JSON is\n"
-    "printed with \"field_mismatch\"). With --units, samples in uT, gauss or mG are converted\n"
-    "to the calibration's unit; counts against a field unit is an input error.\n"
+    "the calibrated samples' sphere or their mean radius is more than 2 times off the\n"
+    "calibration's target field: the samples are most likely in another unit than the\n"
+    "calibration (the verification JSON is printed with \"field_mismatch\"). With --units,\n"
+    "samples in uT, gauss or mG are converted to the calibration's unit; counts against a\n"
+    "field unit is an input error.\n"
     "With --daemon, magcald applies the calibration of session ID (or its newest fit) to the\n"
     "samples of --session ID (default: its current session) and judges them by its configured\n"
-    "limits, overridden by --accept; the same exit statuses but 4 (3 also for its own limits).\n";
+    "limits, overridden by --accept; the same exit statuses (3 also for its own limits), 4\n"
+    "when its reply has \"field_mismatch\" (the same check, on the session's samples).\n";
 
 struct VerifyOptions {
   std::string calibration;
@@ -121,12 +123,6 @@ VerifyOptions parse_arguments(int argc, char** argv) {
   return options;
 }
 
-// A verification whose mean calibrated radius is off the target field by more than this factor
-// (either way) is no verification: a calibration in counts applied to samples in uT gives a
-// ratio of ~0.04 to ~0.1, uT against gauss 100, mG against uT 10, while a changed soft iron
-// or a bent mount moves it by tens of percent. 2 sits well between the two.
-constexpr double kFieldMismatchFactor = 2.0;
-
 // Brings the samples to the calibration's unit when both are known: converted between uT,
 // gauss and mG, an InputError when one of the two is counts (no gain to convert by).
 void to_calibration_units(std::vector<Eigen::Vector3d>& samples, report::Units from,
@@ -181,9 +177,8 @@ int run(int argc, char** argv) {
   } catch (const input::SampleFileError& error) {
     throw InputError(name + ": " + error.what());
   }
-  const report::Units stored_units = calibration.units;
-  to_calibration_units(file.samples, sample_units(options.units, file, name), stored_units, name,
-                       options.calibration);
+  to_calibration_units(file.samples, sample_units(options.units, file, name), calibration.units,
+                       name, options.calibration);
   const fit::VerificationOutcome outcome =
       fit::verify_calibration(file.samples, calibration.K, calibration.b, calibration.target_field);
   if (!outcome.ok()) {
@@ -195,31 +190,14 @@ int run(int argc, char** argv) {
   }
   nlohmann::json result = report::verification_to_json(*outcome.result, stored);
   result["calibration_source"] = {{"file", options.calibration}};
-  // r_i = |C_i| - target, so the mean radius is the target plus the mean residual.
-  const double target = calibration.target_field;
-  const double ratio = (target + outcome.result->residuals.mean) / target;
-  const bool field_mismatch = !(ratio <= kFieldMismatchFactor && ratio >= 1 / kFieldMismatchFactor);
-  std::string mismatch_message;
-  if (field_mismatch) {
-    const std::string unit = stored_units == report::Units::unknown
-                                 ? std::string("its unit is not recorded")
-                                 : std::string("it is in ") + report::to_string(stored_units);
-    char text[320];
-    std::snprintf(text, sizeof text,
-                  "the mean calibrated radius is %.4g times the calibration's target field %g: "
-                  "the samples are most likely in another unit than the calibration (%s); give "
-                  "the samples' unit with --units, or verify with samples in the calibration's "
-                  "unit",
-                  ratio, target, unit.c_str());
-    mismatch_message = text;
-    result["field_mismatch"] = {
-        {"ratio", ratio}, {"limit", kFieldMismatchFactor}, {"message", mismatch_message}};
-  }
   const bool passed =
       !options.accept || report_acceptance(result, *options.accept, "magcal verify");
   std::fputs((result.dump(2) + "\n").c_str(), stdout);
-  if (field_mismatch) {
-    std::fprintf(stderr, "magcal verify: %s: %s\n", name.c_str(), mismatch_message.c_str());
+  if (outcome.result->field_mismatch) {
+    std::fprintf(stderr,
+                 "magcal verify: %s: %s; give the samples' unit with --units, or verify with "
+                 "samples in the calibration's unit\n",
+                 name.c_str(), result["field_mismatch"]["message"].get<std::string>().c_str());
     return 4;
   }
   return passed ? 0 : 3;

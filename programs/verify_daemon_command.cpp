@@ -2,7 +2,8 @@
 // [--accept FILE|k=v,...]`, in magcal-client: magcald applies a stored calibration to a session
 // it holds (POST /verify) and judges it by its limits, overridden by --accept's.
 // Exit status as `magcal verify`: 0 verified (passed), 1 cannot verify, 2 usage or a request
-// refused, 3 fails its limits.
+// refused, 3 fails its limits, 4 the reply has "field_mismatch" (the calibrated field is not the
+// calibration's: the session's samples are most likely in another unit than it).
 #include <cstdio>
 #include <optional>
 #include <string>
@@ -76,7 +77,9 @@ int run(int argc, char** argv) {
                              "magcald applies the fit of session ID (or its newest) to the "
                              "samples of --session\n"
                              "and judges them by its limits, overridden by --accept's. Exit "
-                             "status as `magcal verify`.\n\n"
+                             "status as `magcal verify`,\n"
+                             "4 included: the reply has \"field_mismatch\" (the samples most "
+                             "likely in another unit).\n\n"
                              "options:\n" +
                              cli::options_help(daemon_verify_options());
     std::fputs(text.c_str(), stdout);
@@ -95,6 +98,14 @@ int run(int argc, char** argv) {
   }
   if (status != 200) throw InputError("POST /verify: " + error_text(reply));
   std::fputs((reply.dump(2) + "\n").c_str(), stdout);
+  if (reply.contains("field_mismatch")) {
+    std::fprintf(stderr,
+                 "magcal verify: session %s: %s; check the \"units\" of the calibration's result "
+                 "and of the session\n",
+                 reply.value("session_id", "?").c_str(),
+                 reply["field_mismatch"].value("message", "?").c_str());
+    return 4;
+  }
   if (!reply.contains("acceptance") || reply["acceptance"].value("pass", false)) return 0;
   for (const nlohmann::json& check : reply["acceptance"]["checks"])
     if (!check.value("pass", false))

@@ -17,6 +17,18 @@ VerificationOutcome refuse(const char* code, std::string message) {
 
 }  // namespace
 
+std::optional<FieldMismatch> field_mismatch(const SphereFit& sphere, const ResidualStats& residuals,
+                                            double target_field) {
+  // r_i = |C_i| - target, so the mean radius is the target plus the mean residual.
+  const double ratio = (target_field + residuals.mean) / target_field;
+  const double radius_ratio = sphere.radius / target_field;
+  const auto within = [](double r) {
+    return r <= kFieldMismatchFactor && r >= 1 / kFieldMismatchFactor;
+  };
+  if (within(ratio) && within(radius_ratio)) return std::nullopt;
+  return FieldMismatch{ratio, radius_ratio, kFieldMismatchFactor, target_field};
+}
+
 VerificationOutcome verify_calibration(const std::vector<Eigen::Vector3d>& samples,
                                        const Eigen::Matrix3d& K, const Eigen::Vector3d& b,
                                        double target_field) {
@@ -64,6 +76,7 @@ VerificationOutcome verify_calibration(const std::vector<Eigen::Vector3d>& sampl
   v.coverage = compute_coverage(samples, b, K);
   if (!std::isfinite(v.residuals.rms) || !std::isfinite(v.residuals.max_abs))
     return refuse("NON_FINITE_INPUT", "the calibrated samples overflow");
+  v.field_mismatch = field_mismatch(v.sphere, v.residuals, target_field);
   return {v, std::nullopt};
 }
 

@@ -1,5 +1,7 @@
 // The verification JSON, and the calibration read back from a result JSON to be verified.
 #include <cmath>
+#include <cstdio>
+#include <string>
 
 #include <Eigen/LU>  // determinant()
 
@@ -64,6 +66,20 @@ fit::FitOptions::Units units_of(const json& result) {
   return *units;
 }
 
+// Says what the ratio means; the remedy is the caller's (a command line option, a session).
+std::string field_mismatch_message(const fit::FieldMismatch& mismatch, Unit calibration_units) {
+  const std::string unit = calibration_units == Unit::unknown
+                               ? std::string("its unit is not recorded")
+                               : std::string("it is in ") + to_string(calibration_units);
+  char text[320];
+  std::snprintf(text, sizeof text,
+                "the calibrated samples lie on a sphere of %.4g times the calibration's target "
+                "field %g, at a mean distance of %.4g times it from the origin: the samples are "
+                "most likely in another unit than the calibration (%s)",
+                mismatch.radius_ratio, mismatch.target_field, mismatch.ratio, unit.c_str());
+  return text;
+}
+
 }  // namespace
 
 StoredPrior prior_from_json(const json& result) {
@@ -118,7 +134,7 @@ json verification_to_json(const fit::Verification& v, const json& result) {
   json center = json::array();
   for (Eigen::Index i = 0; i < 3; ++i)
     center.push_back(checked(v.sphere.center[i], "verification.center"));
-  return {
+  json out = {
       {"magcal_version", MAGCAL_VERSION},
       {"kind", "verification"},
       {"units", result.value("units", std::string("unknown"))},
@@ -141,6 +157,13 @@ json verification_to_json(const fit::Verification& v, const json& result) {
         {"hit", hit}}},
       {"samples", {{"total", v.samples}}},
   };
+  if (v.field_mismatch)
+    out["field_mismatch"] = {
+        {"ratio", checked(v.field_mismatch->ratio, "field_mismatch.ratio")},
+        {"radius_ratio", checked(v.field_mismatch->radius_ratio, "field_mismatch.radius_ratio")},
+        {"limit", v.field_mismatch->limit},
+        {"message", field_mismatch_message(*v.field_mismatch, units_of(result))}};
+  return out;
 }
 
 json verification_refusal_to_json(const fit::VerificationRefusal& refusal) {

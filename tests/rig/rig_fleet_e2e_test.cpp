@@ -29,10 +29,13 @@ class Fleet : public ::testing::Test {
   fs::path config() const { return dir_.path() / "magcald.conf"; }
   fs::path state() const { return dir_.path() / "state"; }
 
-  // A daemon on `device` over the test's state dir (kept across restarts), or over a fresh one.
-  std::unique_ptr<DaemonProcess> daemon(const std::string& device, bool own_state = false) {
+  // A daemon on `device` over the test's state dir (kept across restarts), or over a fresh one,
+  // with `extra` arguments.
+  std::unique_ptr<DaemonProcess> daemon(const std::string& device, bool own_state = false,
+                                        const std::vector<std::string>& extra = {}) {
     DaemonConfig c;
     c.args = {"--device", device, "--config", config().string()};
+    c.args.insert(c.args.end(), extra.begin(), extra.end());
     if (!own_state) {
       fs::create_directories(state());
       c.state_dir = state();
@@ -268,6 +271,59 @@ TEST_F(Fleet, VerifyANamedSessionAppliesTheCalibrationToThatSessionsSamples) {
                 dir_.path())
                 .exit_code,
             2);
+}
+
+// A calibration whose result says gauss while its K and b are in counts (a result edited or
+// written by another tool): converted to "gauss", the uT samples of a second rotation land far
+// inside the target sphere. POST /verify says so with "field_mismatch", as `magcal verify` does
+// offline, and `magcal verify --daemon` exits 4 for it, before its limits' 3; a calibration in
+// the samples' own unit verifies cleanly.
+TEST_F(Fleet, AVerifyOfACalibrationInAnotherUnitThanItsResultSaysIsAFieldMismatch) {
+  std::string mislabelled;
+  {
+    auto d = daemon("sim:rate=500,seed=46", false, {"--units", "counts"});
+    mislabelled = collect(*d, 2000);
+    const auto fitted = d->post("/fit");
+    ASSERT_EQ(fitted.status, 200) << fitted.body;
+    ASSERT_EQ(fitted.json()["units"], "counts");
+  }
+  const fs::path file = state() / "sessions" / mislabelled / "result.json";
+  json stored = json::parse(read_text(file));
+  stored["result"]["units"] = "gauss";
+  write_text(file, stored.dump());
+
+  auto d = daemon("sim:rate=500,seed=47");
+  const std::string rotation = collect(*d, 2000);
+  const auto mismatch = d->post("/verify", json{{"calibration", mislabelled}}.dump());
+  ASSERT_EQ(mismatch.status, 200) << mismatch.body;
+  const json m = mismatch.json();
+  ASSERT_TRUE(m.contains("field_mismatch")) << m.dump(2);
+  // ~0.48 G through a K of ~1/520 per count: a sphere of ~1e-3 of the target 1, centred on
+  // -K b, whose distance from the origin (the hard iron over the field, ~0.9) alone would pass.
+  EXPECT_LT(m["field_mismatch"]["radius_ratio"].get<double>(), 0.01) << m.dump(2);
+  EXPECT_EQ(m["field_mismatch"]["limit"], 2.0);
+  const std::string message = m["field_mismatch"]["message"];
+  EXPECT_NE(message.find("another unit"), std::string::npos) << message;
+  EXPECT_NE(message.find("it is in gauss"), std::string::npos) << message;
+  // Stored like any verification, the mismatch with it.
+  const json kept = json::parse(read_text(state() / "sessions" / rotation / "verification.json"));
+  EXPECT_TRUE(kept["verification"].contains("field_mismatch")) << kept.dump(2);
+
+  ASSERT_EQ(d->post("/fit").status, 200);
+  const auto clean = d->post("/verify", R"({"calibration": "latest"})");
+  ASSERT_EQ(clean.status, 200) << clean.body;
+  EXPECT_FALSE(clean.json().contains("field_mismatch")) << clean.body;
+
+  const std::string url = "http://127.0.0.1:" + std::to_string(d->port());
+  const auto four =
+      run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", mislabelled}, dir_.path());
+  EXPECT_EQ(four.exit_code, 4) << four.err;
+  EXPECT_NE(four.err.find("another unit"), std::string::npos) << four.err;
+  EXPECT_TRUE(json::parse(four.out).contains("field_mismatch")) << four.out;
+  const auto zero =
+      run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", "latest"}, dir_.path());
+  EXPECT_EQ(zero.exit_code, 0) << zero.err;
+  EXPECT_FALSE(json::parse(zero.out).contains("field_mismatch")) << zero.out;
 }
 
 TEST_F(Fleet, TheSessionAndEveryExportNameTheSessionTheLabelTheChipAndTheBridge) {

@@ -68,6 +68,35 @@ TEST(VerifyCalibration, AShiftedOffsetShowsAsACenterOffTheOrigin) {
   EXPECT_GT(outcome.result->residuals.max_abs, 0.15);
 }
 
+// Samples in another unit than the calibration's, times 100 (counts read as gauss of uT) or
+// 0.01 (the other way): both are field mismatches. At 0.01 the samples land near -K b, whose
+// distance from the origin (the hard iron over the field, ~0.9 here) passes by itself: the
+// sphere's radius catches it. A shifted hard iron of a quarter of the field is none.
+TEST(VerifyCalibration, SamplesInAnotherUnitAreAFieldMismatchAShiftedOffsetIsNot) {
+  const Rotation r = simulate(12, 3.6);
+  const auto scaled = [&](double factor) {
+    std::vector<Eigen::Vector3d> out = r.samples;
+    for (Eigen::Vector3d& m : out) m *= factor;
+    return magcal::fit::verify_calibration(out, r.K, r.b, 1.0);
+  };
+  const auto clean = scaled(1);
+  ASSERT_TRUE(clean.ok());
+  EXPECT_FALSE(clean.result->field_mismatch);
+  const auto larger = scaled(100);
+  ASSERT_TRUE(larger.ok());
+  ASSERT_TRUE(larger.result->field_mismatch);
+  EXPECT_GT(larger.result->field_mismatch->radius_ratio, 90);
+  const auto smaller = scaled(0.01);
+  ASSERT_TRUE(smaller.ok());
+  ASSERT_TRUE(smaller.result->field_mismatch);
+  EXPECT_LT(smaller.result->field_mismatch->radius_ratio, 0.02);
+  EXPECT_GT(smaller.result->field_mismatch->ratio, 0.5);  // the mean radius alone would pass
+  const Eigen::Vector3d shift(0.24 * r.field_counts, 0, 0);
+  const auto shifted = magcal::fit::verify_calibration(r.samples, r.K, r.b + shift, 1.0);
+  ASSERT_TRUE(shifted.ok());
+  EXPECT_FALSE(shifted.result->field_mismatch);
+}
+
 TEST(VerifyCalibration, RefusesWhatCannotBeVerified) {
   const Rotation r = simulate(9, 3.6);
   EXPECT_EQ(

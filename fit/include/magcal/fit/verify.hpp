@@ -22,11 +22,31 @@ struct ResidualStats {
   double p95_abs = 0;  // 95th percentile of |r_i| (nearest rank)
 };
 
+// A verification whose calibrated field is off the target field by more than this factor
+// (either way) is no verification: a calibration in counts applied to samples in uT gives a
+// ratio of ~0.04 to ~0.1, uT against gauss 100, mG against uT 10, while a changed soft iron
+// or a bent mount moves it by tens of percent. 2 sits well between the two.
+inline constexpr double kFieldMismatchFactor = 2.0;
+
+// The calibrated field is not the calibration's: most likely the samples are in another unit.
+// Both sizes are measured: samples far smaller than the calibration's unit land near -K b,
+// whose distance from the origin can be close to the target (a hard iron near the field's
+// size) while their sphere is tiny; the mean distance holds when the sphere is ill-determined.
+struct FieldMismatch {
+  double ratio = 1;         // mean calibrated radius (distance from the origin) / target field
+  double radius_ratio = 1;  // radius of the calibrated samples' sphere / target field
+  double limit = kFieldMismatchFactor;
+  double target_field = 1;  // the calibration's, in its unit
+};
+
 struct Verification {
   SphereFit sphere;  // sphere fit of the calibrated samples
   ResidualStats residuals;
   Coverage coverage;  // directions of the calibrated samples, seen from the origin
   std::size_t samples = 0;
+  // Set when the mean calibrated radius or the sphere's radius is more than kFieldMismatchFactor
+  // off the target field: then the residuals measure a unit mix-up, not the calibration.
+  std::optional<FieldMismatch> field_mismatch;
 };
 
 struct VerificationRefusal {
@@ -40,7 +60,14 @@ struct VerificationOutcome {
   bool ok() const { return result.has_value(); }
 };
 
-// Applies C = K (m - b) to every sample and judges the result. Never throws for bad data and
+// The field mismatch of a verification's sphere and residuals against `target_field`, or
+// nullopt when both its sphere's radius and its mean calibrated radius are within
+// kFieldMismatchFactor of it.
+std::optional<FieldMismatch> field_mismatch(const SphereFit& sphere, const ResidualStats& residuals,
+                                            double target_field);
+
+// Applies C = K (m - b) to every sample and judges the result (field_mismatch included). Never
+// throws for bad data and
 // never returns NaN: non-finite K, b or samples, or a sphere that cannot be fitted, refuse.
 VerificationOutcome verify_calibration(const std::vector<Eigen::Vector3d>& samples,
                                        const Eigen::Matrix3d& K, const Eigen::Vector3d& b,

@@ -37,7 +37,9 @@ StoredPrior prior_from_json(const nlohmann::json& result_json);
 
 // {"kind": "verification", "units", "calibration" (the result's, unchanged), "verification"
 // {center, radius, radius_std}, "residuals" {mean, rms, max_abs, p95_abs}, "coverage" (as in
-// the result JSON), "samples" {"total"}}. Throws NonFiniteValueError for a NaN (a bug).
+// the result JSON), "samples" {"total"}}, and "field_mismatch" {"ratio", "radius_ratio",
+// "limit", "message"} when the verification has one (the message names the calibration's
+// unit). Throws NonFiniteValueError for a NaN (a bug).
 nlohmann::json verification_to_json(const fit::Verification& verification,
                                     const nlohmann::json& result_json);
 
