@@ -18,15 +18,20 @@ VerificationOutcome refuse(const char* code, std::string message) {
 }  // namespace
 
 std::optional<FieldMismatch> field_mismatch(const SphereFit& sphere, const ResidualStats& residuals,
-                                            double target_field) {
+                                            double target_field, bool sphere_determined) {
   // r_i = |C_i| - target, so the mean radius is the target plus the mean residual.
   const double ratio = (target_field + residuals.mean) / target_field;
   const double radius_ratio = sphere.radius / target_field;
   const auto within = [](double r) {
     return r <= kFieldMismatchFactor && r >= 1 / kFieldMismatchFactor;
   };
-  if (within(ratio) && within(radius_ratio)) return std::nullopt;
+  if (within(ratio) && (!sphere_determined || within(radius_ratio))) return std::nullopt;
   return FieldMismatch{ratio, radius_ratio, kFieldMismatchFactor, target_field};
+}
+
+bool sphere_is_determined(const SphereFit& sphere, const Coverage& around_center) {
+  return sphere.radius_std <= kDeterminedSphereSpread * sphere.radius &&
+         around_center.fraction >= kDeterminedSphereCoverage;
 }
 
 VerificationOutcome verify_calibration(const std::vector<Eigen::Vector3d>& samples,
@@ -76,7 +81,10 @@ VerificationOutcome verify_calibration(const std::vector<Eigen::Vector3d>& sampl
   v.coverage = compute_coverage(samples, b, K);
   if (!std::isfinite(v.residuals.rms) || !std::isfinite(v.residuals.max_abs))
     return refuse("NON_FINITE_INPUT", "the calibrated samples overflow");
-  v.field_mismatch = field_mismatch(v.sphere, v.residuals, target_field);
+  // The sphere's own centre, in the samples' frame: K (m - b) - c = K (m - (b + K^-1 c)).
+  const Coverage around_center = compute_coverage(samples, b + K.inverse() * v.sphere.center, K);
+  v.field_mismatch = field_mismatch(v.sphere, v.residuals, target_field,
+                                    sphere_is_determined(v.sphere, around_center));
   return {v, std::nullopt};
 }
 

@@ -4,6 +4,9 @@
 
 #include <cmath>
 #include <functional>
+#include <random>
+
+#include <Eigen/Geometry>
 
 #include "magcal/fit/verify.hpp"
 #include "magcal/report/report.hpp"
@@ -95,6 +98,36 @@ TEST(VerifyCalibration, SamplesInAnotherUnitAreAFieldMismatchAShiftedOffsetIsNot
   const auto shifted = magcal::fit::verify_calibration(r.samples, r.K, r.b + shift, 1.0);
   ASSERT_TRUE(shifted.ok());
   EXPECT_FALSE(shifted.result->field_mismatch);
+}
+
+// A quick re-check held still or turned through a few degrees gives a blob or a patch, whose
+// best sphere can be any size: with the true calibration it is no field mismatch.
+TEST(VerifyCalibration, ASensorHeldStillOrTurnedALittleIsNoFieldMismatch) {
+  const Rotation r = simulate(13, 3.6);
+  const Eigen::Matrix3d k_inverse = r.K.inverse();
+  std::mt19937 random(5);
+  std::normal_distribution<double> noise(0.0, 3.6);
+  const Eigen::Vector3d axis = Eigen::Vector3d(0.3, -0.5, 0.8).normalized();
+  const Eigen::Vector3d across = axis.unitOrthogonal();
+  // Directions within `degrees` of the axis (0: held still), as raw samples with noise.
+  const auto cap = [&](double degrees) {
+    std::uniform_real_distribution<double> turn(0.0, 2 * M_PI);
+    std::uniform_real_distribution<double> tilt(0.0, degrees * M_PI / 180);
+    std::vector<Eigen::Vector3d> out;
+    for (int i = 0; i < 1000; ++i) {
+      const Eigen::Vector3d u =
+          Eigen::AngleAxisd(turn(random), axis) * (Eigen::AngleAxisd(tilt(random), across) * axis);
+      out.push_back(r.b + k_inverse * u +
+                    Eigen::Vector3d(noise(random), noise(random), noise(random)));
+    }
+    return out;
+  };
+  for (const double degrees : {0.0, 5.0, 10.0}) {
+    const auto outcome = magcal::fit::verify_calibration(cap(degrees), r.K, r.b, 1.0);
+    ASSERT_TRUE(outcome.ok()) << degrees;
+    EXPECT_FALSE(outcome.result->field_mismatch)
+        << degrees << " degrees: sphere radius " << outcome.result->sphere.radius;
+  }
 }
 
 TEST(VerifyCalibration, RefusesWhatCannotBeVerified) {

@@ -60,11 +60,24 @@ struct VerificationOutcome {
   bool ok() const { return result.has_value(); }
 };
 
+// A sphere fitted to the calibrated samples says their size only when they go round it: a
+// sensor held still or turned through a few degrees gives a blob or a patch, whose best sphere
+// can be any size (a 5-degree cap of a good calibration: 0.06 of the field; held still: 0.02).
+// Then only the mean distance from the origin is judged. Determined: residuals within this
+// fraction of the radius (a blob of noise has ~0.4, a rotated sensor its noise, ~0.01) ...
+inline constexpr double kDeterminedSphereSpread = 0.1;
+// ... and directions seen from the sphere's centre covering at least this fraction of it.
+inline constexpr double kDeterminedSphereCoverage = 0.5;
+
+// Whether `sphere`, fitted to samples whose directions from its centre cover `around_center`,
+// is determined enough that its radius measures the samples' field.
+bool sphere_is_determined(const SphereFit& sphere, const Coverage& around_center);
+
 // The field mismatch of a verification's sphere and residuals against `target_field`, or
-// nullopt when both its sphere's radius and its mean calibrated radius are within
-// kFieldMismatchFactor of it.
+// nullopt when its mean calibrated radius, and its sphere's radius if `sphere_determined`, are
+// within kFieldMismatchFactor of it.
 std::optional<FieldMismatch> field_mismatch(const SphereFit& sphere, const ResidualStats& residuals,
-                                            double target_field);
+                                            double target_field, bool sphere_determined);
 
 // Applies C = K (m - b) to every sample and judges the result (field_mismatch included). Never
 // throws for bad data and
