@@ -25,6 +25,7 @@
 #include <nlohmann/json.hpp>
 
 #include "magcal/input/sample_file.hpp"
+#include "magcal/motioncal_format.hpp"
 
 namespace magcal::input {
 namespace {
@@ -456,12 +457,10 @@ void populate(const void* data, std::size_t bytes) {
 #endif
 }
 
-// The PJRC MotionCal serial format: "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" (accelerometer 8192 LSB/g,
-// gyroscope 16 LSB/(deg/s), magnetometer 10 LSB/uT); the magnetometer is fields 7-9.
-constexpr std::size_t kMotionCalRawFields = 9;
-// MotionCal's magnetometer fields are integers of 0.1 uT (10 per uT): read in uT.
-constexpr double kMotionCalRawPerMicrotesla = 10.0;
-constexpr std::array<std::size_t, 3> kMotionCalRawColumns{6, 7, 8};
+// MotionCal's magnetometer fields (magcal/motioncal_format.hpp), read in uT.
+constexpr std::array<std::size_t, 3> kMotionCalRawColumns{kMotionCalRawFirstMagnetometerField,
+                                                          kMotionCalRawFirstMagnetometerField + 1,
+                                                          kMotionCalRawFirstMagnetometerField + 2};
 
 // The reader's state: what has been seen so far.
 enum class ReaderState {

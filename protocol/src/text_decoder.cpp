@@ -13,9 +13,11 @@
 #include <charconv>
 #include <cmath>
 #include <cstdint>
+#include <optional>
 #include <string_view>
 
 #include "decoders.hpp"
+#include "magcal/motioncal_format.hpp"
 
 namespace magcal::protocol::detail {
 namespace {
@@ -347,16 +349,19 @@ class MotionCalDecoder final : public TextDecoder {
       return LineResult::bad;
     }
     std::string_view rest = line.substr(kRaw.size());
-    double fields[9] = {};
-    for (int k = 0; k < 9; ++k) {
+    double fields[kMotionCalRawFields] = {};
+    for (std::size_t k = 0; k < kMotionCalRawFields; ++k) {
       const std::size_t comma = rest.find(',');
-      if ((k < 8) != (comma != std::string_view::npos)) return LineResult::bad;
+      if ((k + 1 < kMotionCalRawFields) != (comma != std::string_view::npos))
+        return LineResult::bad;
       if (!parse_field_int(rest.substr(0, comma), fields[k])) return LineResult::bad;
       rest = comma == std::string_view::npos ? std::string_view() : rest.substr(comma + 1);
     }
-    // MotionCal's integers are 0.1 uT each; counts keeps them as sent.
-    const double scale = conversion_factor(Units::microtesla, options_.units).value_or(10.0) * 0.1;
-    for (int k = 0; k < 3; ++k) xyz[k] = fields[6 + k] * scale;
+    const double* mag = fields + kMotionCalRawFirstMagnetometerField;
+    // Counts keeps MotionCal's integers as sent; a field unit divides them into uT first.
+    const std::optional<double> factor = conversion_factor(Units::microtesla, options_.units);
+    for (int k = 0; k < 3; ++k)
+      xyz[k] = factor ? mag[k] / kMotionCalRawPerMicrotesla * *factor : mag[k];
     return LineResult::sample;
   }
 };

@@ -4,6 +4,7 @@
 #include <optional>
 
 #include "decode_helpers.hpp"
+#include "magcal/motioncal_format.hpp"
 
 namespace magcal::protocol::testing {
 namespace {
@@ -179,6 +180,30 @@ TEST(MotionCalDecoder, FieldsAreTenthsOfMicrotesla) {
   EXPECT_DOUBLE_EQ(d.samples[0].x, 45.2);
   EXPECT_DOUBLE_EQ(d.samples[0].y, -1.7);
   EXPECT_DOUBLE_EQ(d.samples[0].z, 199.9);
+}
+
+TEST(MotionCalDecoder, ItsFormatIsMotionCalsOwn) {
+  // PJRC MotionCal, imuread.h: "#define UT_PER_COUNT 0.1F"; serialdata.c reads "Raw:" lines of
+  // nine integers, the magnetometer last (raw_data: data[6..8]).
+  EXPECT_EQ(kMotionCalRawPerMicrotesla, 1 / 0.1);
+  EXPECT_EQ(kMotionCalRawFields, 9u);
+  EXPECT_EQ(kMotionCalRawFirstMagnetometerField, 6u);
+}
+
+TEST(MotionCalDecoder, TenthsAreDividedSoUtAreTheNearestDoubles) {
+  // -51 * 0.1 is -5.1000000000000005; -51 / 10 is the double written "-5.1", as `magcal fit`
+  // reads the same line.
+  const Decoded d = decode(text_options(Format::motioncal, Units::microtesla),
+                           bytes_of("Raw:0,0,8192,0,0,0,-51,203,-412\n"));
+  ASSERT_EQ(d.samples.size(), 1u);
+  EXPECT_EQ(d.samples[0].x, -5.1);
+  EXPECT_EQ(d.samples[0].y, 20.3);
+  EXPECT_EQ(d.samples[0].z, -41.2);
+  const Decoded mg = decode(text_options(Format::motioncal, Units::milligauss),
+                            bytes_of("Raw:0,0,8192,0,0,0,-51,203,-412\n"));
+  ASSERT_EQ(mg.samples.size(), 1u);
+  EXPECT_DOUBLE_EQ(mg.samples[0].x, -51);
+  EXPECT_DOUBLE_EQ(mg.samples[0].z, -412);
 }
 
 TEST(TextDecoders, ChunkingDoesNotChangeTheResult) {
