@@ -20,11 +20,26 @@ using magcal::conversion_factor;
 using magcal::parse_unit;
 using magcal::to_string;
 using magcal::Unit;
+using magcal::UnitInfo;
 using nlohmann::json;
 using web::error_reply;
 using web::Reply;
 
 namespace {
+
+// The page's unit table: every unit of units.hpp but unknown, in its order (the page's choice of
+// units follows it), with the symbol it shows and its size. Built once, sent in every /status.
+const json& unit_table_json() {
+  static const json table = [] {
+    json rows = json::array();
+    for (const UnitInfo& info : kUnits) {
+      if (info.unit == Unit::unknown) continue;
+      rows.push_back({{"name", info.name}, {"symbol", info.symbol}, {"per_gauss", info.per_gauss}});
+    }
+    return rows;
+  }();
+  return table;
+}
 
 Reply json_reply(int status, json body) {
   Reply reply;
@@ -331,6 +346,10 @@ json DaemonService::status() {
       {"uptime_s", std::round(uptime * 10) / 10},
       // The unit of /samples, /fit's default and the live fit: the page labels its units by it.
       {"units", to_string(device_.sample_units())},
+      // What the page converts and names its figures by, from the tables the code uses.
+      {"unit_table", unit_table_json()},
+      {"earth_field_ut",
+       {{"min", fit::kEarthFieldMicrotesla.min_ut}, {"max", fit::kEarthFieldMicrotesla.max_ut}}},
       {"device",
        {{"path", device.path},
         {"connected", device.connected},

@@ -19,10 +19,9 @@ constexpr double kDeterminationPoor = 0.05;
 constexpr double kOutliersMarginal = 0.10;  // outlier share
 constexpr double kOutliersPoor = 0.25;
 constexpr double kConditionMarginal = 3.0;  // ellipsoid axis ratio
-// Earth's field at the surface: the World Magnetic Model 2020 total intensity ranges from about
-// 22 uT (South Atlantic Anomaly) to 67 uT (near the magnetic poles).
-constexpr double kEarthFieldMinMicrotesla = 22.0;
-constexpr double kEarthFieldMaxMicrotesla = 67.0;
+// Earth's field at the surface (fit.hpp, with its reason).
+constexpr double kEarthFieldMinMicrotesla = kEarthFieldMicrotesla.min_ut;
+constexpr double kEarthFieldMaxMicrotesla = kEarthFieldMicrotesla.max_ut;
 // A threshold a rule does not have (no marginal or no poor level).
 constexpr double kNever = std::numeric_limits<double>::max();
 

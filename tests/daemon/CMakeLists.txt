@@ -30,7 +30,7 @@ add_test(NAME daemon_install_layout
 # Units from the frames and the autopilot exports' query parameters, end to end.
 add_executable(daemon_units_e2e_test units_e2e_test.cpp)
 target_link_libraries(daemon_units_e2e_test PRIVATE magcal_test_support magcal_sim magcal_protocol
-  GTest::gtest_main magcal_warnings util)
+  magcal_fit GTest::gtest_main magcal_warnings util)
 # `magcal fit` on the daemon's GET /samples, in each unit.
 target_compile_definitions(daemon_units_e2e_test PRIVATE MAGCAL_PATH="$<TARGET_FILE:magcal>")
 add_dependencies(daemon_units_e2e_test magcal)

@@ -12,6 +12,7 @@
 
 #include "daemon_harness.hpp"
 #include "daemon_on.hpp"
+#include "magcal/fit/fit.hpp"
 #include "magcal/sim/simulator.hpp"
 #include "magcal/units.hpp"
 #include "process_run.hpp"
@@ -158,6 +159,33 @@ TEST(DaemonUnits, AFitInAUnitWhereTheSamplesWouldBeInfiniteIsRefused) {
   EXPECT_EQ(refused.json()["error"]["code"], "SAMPLES_OUT_OF_RANGE") << refused.body;
   EXPECT_NE(refused.body.find(id), std::string::npos) << refused.body;
   EXPECT_EQ(daemon->get("/result").status, 404);  // nothing was stored
+}
+
+// The page keeps no copy of the unit sizes or of Earth's range: /status sends them, and they are
+// the rows of units.hpp's table (in its order, the page's choice of units) and the fit's range.
+TEST(DaemonUnits, StatusSendsThePageTheUnitTableAndEarthsRangeOfTheFit) {
+  DaemonConfig config;
+  config.args = {"--device", "sim"};
+  DaemonProcess daemon(config);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  const json status = daemon.status();
+  const json& table = status["unit_table"];
+  ASSERT_TRUE(table.is_array()) << status.dump();
+  std::size_t row = 0;
+  for (const magcal::UnitInfo& info : magcal::kUnits) {
+    if (info.unit == magcal::Unit::unknown) continue;
+    ASSERT_LT(row, table.size()) << info.name;
+    EXPECT_EQ(table[row]["name"], info.name);
+    EXPECT_EQ(table[row]["symbol"], info.symbol);
+    EXPECT_EQ(table[row]["per_gauss"].get<double>(), info.per_gauss) << info.name;
+    ++row;
+  }
+  EXPECT_EQ(row, table.size()) << table.dump();
+  EXPECT_EQ(status["earth_field_ut"]["min"].get<double>(),
+            magcal::fit::kEarthFieldMicrotesla.min_ut);
+  EXPECT_EQ(status["earth_field_ut"]["max"].get<double>(),
+            magcal::fit::kEarthFieldMicrotesla.max_ut);
 }
 
 // The simulator inside the daemon at its default options (75 Hz, the chip's default gain code),

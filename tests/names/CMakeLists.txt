@@ -3,6 +3,4 @@ set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(enum_names_test enum_names_test.cpp)
 target_link_libraries(enum_names_test PRIVATE magcald_core magcal_report magcal_fit magcal_protocol
   magcal_warnings GTest::gtest_main)
-target_compile_definitions(enum_names_test PRIVATE
-  MAGCAL_FORMAT_JS="${PROJECT_SOURCE_DIR}/web/static/format.js")
 gtest_discover_tests(enum_names_test)

@@ -2,7 +2,6 @@
 // back to it, the aliases parse, and a spelling of no row is refused.
 #include <gtest/gtest.h>
 
-#include <fstream>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -95,36 +94,6 @@ TEST(EnumNames, EveryListedNameParses) {
     const auto unit = magcal::parse_unit(n);
     EXPECT_TRUE(unit && *unit != magcal::Unit::unknown) << n;
   }
-}
-
-// The page's unit table (web/static/format.js) has a row per unit of units.hpp, in its order, with
-// its size: the page cannot include the header, so this holds the two together.
-TEST(EnumNames, ThePagesUnitTableHasTheRowsOfTheUnitsTable) {
-  std::ifstream in(MAGCAL_FORMAT_JS);
-  ASSERT_TRUE(in) << MAGCAL_FORMAT_JS;
-  std::stringstream text;
-  text << in.rdbuf();
-  const std::string js = text.str();
-  const auto begin = js.find("const UNITS = {");
-  ASSERT_NE(begin, std::string::npos);
-  const std::string table = js.substr(begin, js.find("};", begin) - begin);
-  std::size_t rows = 0;
-  for (std::size_t at = table.find("perGauss"); at != std::string::npos;
-       at = table.find("perGauss", at + 1))
-    ++rows;
-  std::size_t last = 0;
-  for (const magcal::UnitInfo& info : magcal::kUnits) {
-    if (info.unit == magcal::Unit::unknown) continue;
-    const auto row = table.find("\n  " + std::string(info.name) + ": { name: ");
-    ASSERT_NE(row, std::string::npos) << info.name;
-    EXPECT_GT(row, last) << info.name << " out of the table's order";
-    last = row;
-    std::ostringstream size;
-    size << "perGauss: " << info.per_gauss << " }";
-    const std::string line = table.substr(row, table.find('\n', row + 1) - row);
-    EXPECT_NE(line.find(size.str()), std::string::npos) << line << " lacks " << size.str();
-  }
-  EXPECT_EQ(rows, magcal::kUnits.size() - 1);
 }
 
 }  // namespace

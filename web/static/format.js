@@ -21,20 +21,22 @@ export function fmtPm(value, sd) {
   return `${value.toFixed(decimals)} ± ${sd.toFixed(decimals)}`;
 }
 
-// The JSON's unit spellings (magcal/units.hpp, in its order): the name an operator reads, and
-// how many make one gauss (0: not a field unit). The fit-units choice is built from it.
-const UNITS = {
-  counts: { name: 'counts', perGauss: 0 },
-  uT: { name: 'µT', perGauss: 100 },
-  gauss: { name: 'G', perGauss: 1 },
-  mG: { name: 'mG', perGauss: 1000 },
-};
-export const unitName = (units) => (UNITS[units] ? UNITS[units].name : units || '');
-export const unitSpellings = () => Object.keys(UNITS);
-// A field in µT as a number of `units`; null when `units` is not a field unit.
-export function fromMicrotesla(valueUt, units) {
-  const unit = UNITS[units];
-  return unit && unit.perGauss > 0 ? (valueUt / 100) * unit.perGauss : null;
+// The JSON's unit spellings as the daemon's table has them (/status unit_table, magcal/units.hpp
+// in its order): the symbol an operator reads, and how many make one gauss (0: not a field
+// unit). Empty until the first status; the fit-units choice is built from it.
+let units = new Map();
+export function setUnitTable(rows) {
+  if (!Array.isArray(rows)) return;
+  units = new Map(rows.map((row) => [row.name, { symbol: row.symbol, perGauss: row.per_gauss }]));
+}
+export const unitName = (spelling) => (units.has(spelling) ? units.get(spelling).symbol : spelling || '');
+export const unitSpellings = () => [...units.keys()];
+// A field in µT as a number of `spelling`; null when it is not a field unit (or not known yet).
+export function fromMicrotesla(valueUt, spelling) {
+  const unit = units.get(spelling);
+  const microtesla = units.get('uT');
+  if (!unit || !(unit.perGauss > 0) || !microtesla) return null;
+  return (valueUt / microtesla.perGauss) * unit.perGauss;
 }
 
 // The value alone to the precision its ± value carries (as fmtPm), and the ± value to two

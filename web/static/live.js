@@ -20,10 +20,11 @@ const CHECKS = {
   FIELD_OUT_OF_RANGE: [(units) => `field vs Earth${earthRange(units)}`, (v) => `${v.toFixed(2)}×`],
 };
 
-// Earth's field as the fit holds it (fit/src/verdict.cpp: 22–67 µT), in the live fit's unit.
-const EARTH_UT = [22, 67];
+// Earth's field as the fit holds it (/status earth_field_ut, in µT), in the live fit's unit.
+let earthUt = null;
 function earthRange(units) {
-  const [low, high] = EARTH_UT.map((ut) => fromMicrotesla(ut, units));
+  if (!earthUt) return '';
+  const [low, high] = [earthUt.min, earthUt.max].map((ut) => fromMicrotesla(ut, units));
   const short = (v) => String(Number(v.toPrecision(2)));  // 0.22, 22, 220: no exponent
   return low === null ? '' : ` (${short(low)}–${short(high)} ${unitName(units)})`;
 }
@@ -35,6 +36,7 @@ function checkName(code) {
 }
 
 export function onStatus(status) {
+  earthUt = status.earth_field_ut || null;
   const session = status.session;
   const fit = status.live_fit;
   live = fit && session && fit.session_id === session.id ? fit : null;

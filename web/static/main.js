@@ -9,7 +9,7 @@
 //   verify.js  a verification on a second rotation          history.js the sessions
 //   device.js  the bridge: rate, range and the self-test
 import { api, clearError, errorText, reviewError, showError } from './api.js';
-import { $, keepFocus } from './format.js';
+import { $, keepFocus, setUnitTable } from './format.js';
 import { drawCoverage, renderCoverage, setMarker } from './map.js';
 import { renderGuide } from './guide.js';
 import { initPlots } from './plots.js';
@@ -61,6 +61,7 @@ function onStatus(status) {
 function render(status) {
   renderedAt = Date.now();
   document.body.dataset.state = status.state || '';
+  setUnitTable(status.unit_table);  // before anything names a unit
   renderStatus(status);
   live.onStatus(status);
   result.onStatus(status);

@@ -27,14 +27,15 @@ struct UnitInfo {
   // 1 G = 100 uT = 1000 mG (1 T = 10^4 G).
   double per_gauss;
   std::array<const char*, 4> aliases;  // also accepted by parse_unit (any case)
+  const char* symbol;                  // what the page shows, e.g. G for gauss
 };
 
 inline constexpr std::array<UnitInfo, 5> kUnits = {{
-    {Unit::unknown, "unknown", 0, {"unknown", "", "", ""}},
-    {Unit::counts, "counts", 0, {"counts", "count", "lsb", ""}},
-    {Unit::microtesla, "uT", 100, {"ut", "\xc2\xb5t", "microtesla", ""}},
-    {Unit::gauss, "gauss", 1, {"gauss", "g", "ga", ""}},
-    {Unit::milligauss, "mG", 1000, {"mg", "milligauss", "mga", ""}},
+    {Unit::unknown, "unknown", 0, {"unknown", "", "", ""}, "unknown"},
+    {Unit::counts, "counts", 0, {"counts", "count", "lsb", ""}, "counts"},
+    {Unit::microtesla, "uT", 100, {"ut", "\xc2\xb5t", "microtesla", ""}, "\xc2\xb5T"},
+    {Unit::gauss, "gauss", 1, {"gauss", "g", "ga", ""}, "G"},
+    {Unit::milligauss, "mG", 1000, {"mg", "milligauss", "mga", ""}, "mG"},
 }};
 
 inline const UnitInfo& unit_info(Unit unit) {

@@ -167,6 +167,15 @@ struct Prior {
 FitOutcome fit_with_prior(const std::vector<Eigen::Vector3d>& samples, const Prior& prior,
                           const FitOptions& options);
 
+// Earth's field at the surface, the range FIELD_OUT_OF_RANGE holds a fitted field to: the World
+// Magnetic Model 2020 total intensity spans about 22 uT (South Atlantic Anomaly) to 67 uT (near
+// the magnetic poles). magcald's /status sends it, so the page names the range the fit uses.
+struct FieldRange {
+  double min_ut;
+  double max_ut;
+};
+inline constexpr FieldRange kEarthFieldMicrotesla{22.0, 67.0};
+
 // Fewest samples fit_calibration accepts for a model (automatic: the offset model's minimum).
 std::size_t min_samples(Model model);
 
