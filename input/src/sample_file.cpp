@@ -563,12 +563,15 @@ class SampleFileReader {
     // A property of the file, so an error even with skip_bad: every line would be misread.
     if (field_count_ == 0 && !motioncal_raw && !semicolon_separated_ &&
         uses_decimal_commas(trimmed)) {
-      throw SampleFileError(
-          line_number, "line " + std::to_string(line_number) + ": " + in_quotes(trimmed) +
-                           " is written with decimal commas, which would read as " +
-                           std::to_string(fields_.size()) +
-                           " fields; save the file with decimal points, or with ';' between the "
-                           "fields (then its commas are read as decimal points)");
+      throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " +
+                                             decimal_commas_problem(trimmed));
+    }
+    // A later line with decimal commas among decimal points: named as such, not as a field
+    // count. Only a line whose field count is already wrong is looked at: good lines pay nothing.
+    if (field_count_ != 0 && fields_.size() != field_count_ && !motioncal_raw &&
+        !semicolon_separated_ && uses_decimal_commas(trimmed)) {
+      skip_or_throw(line_number, decimal_commas_problem(trimmed));
+      return;
     }
     if (!columns_known_ && !choose_default_columns(line_number)) {
       ++file_.skipped_lines;  // only reached with skip_bad
@@ -605,6 +608,14 @@ class SampleFileReader {
   // The input's size in bytes, when known: the samples are reserved once for it after the
   // first lines show how long a line is, so they are not copied as they grow.
   void expect_bytes(std::size_t bytes) { expected_bytes_ = bytes; }
+
+  // What is wrong with `line`, written with decimal commas and split into fields_.
+  std::string decimal_commas_problem(std::string_view line) const {
+    return in_quotes(line) + " is written with decimal commas, which would read as " +
+           std::to_string(fields_.size()) +
+           " fields; save the file with decimal points, or with ';' between the fields (then its "
+           "commas are read as decimal points)";
+  }
 
   // A malformed line that the line splitter found: skipped and counted with skip_bad.
   void skip_or_throw(std::size_t line_number, const std::string& problem) {

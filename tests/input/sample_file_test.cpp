@@ -181,8 +181,8 @@ TEST(SampleFile, ReadsADataLineAsTheFirstLineIsRead) {
       if (alone && (alone->header || alone->ignored_lines > 0)) continue;
       ++fast_candidates;
       ASSERT_EQ(alone_error, twice_error);
-      // Decimal commas are looked for on the first data line only: after another, such a line
-      // is read as the fields it has.
+      // Decimal commas are looked for on the first data line and on a later one whose field
+      // count is wrong: after another with as many fields, such a line is read as they are.
       const bool decimal_commas = alone_error.find("decimal commas") != std::string::npos;
       if ((!alone || alone->samples.empty()) && !decimal_commas) {
         EXPECT_TRUE(!after_other || after_other->samples.size() == 1) << after_other_error;
@@ -331,6 +331,40 @@ TEST(SampleFile, DecimalCommasBetweenBlanksAreNamedNotReadAsSixColumns) {
   }
   // Commas as separators stay separators.
   EXPECT_EQ(read("1,5,2\n1, 5, 2\n").samples.size(), 2u);
+}
+
+// Not only the first line: a later one written with decimal commas gets the same message, with
+// its own line number, rather than "6 fields where the data lines have 3"; skipped with skip_bad.
+TEST(SampleFile, ALaterLineWithDecimalCommasIsNamedWithItsLineNumber) {
+  struct Case {
+    const char* text;
+    std::size_t line;
+  };
+  for (const Case& c : {Case{"1.5 2.5 3.5\n1,5 2,5 3,5\n4.5 5.5 6.5\n", 2},
+                        Case{"# log\nmx my mz\n1 2 3\n4 5 6\n-1,5\t2 3,25\n7 8 9\n", 5}}) {
+    SCOPED_TRACE(c.text);
+    try {
+      read(c.text);
+      ADD_FAILURE() << "no error";
+    } catch (const SampleFileError& error) {
+      const std::string what = error.what();
+      EXPECT_EQ(error.line(), c.line);
+      EXPECT_EQ(what.rfind("line " + std::to_string(c.line) + ": ", 0), 0u) << what;
+      EXPECT_NE(what.find("is written with decimal commas"), std::string::npos) << what;
+      EXPECT_EQ(what.find("fields where the data lines have"), std::string::npos) << what;
+    }
+    const SampleFile skipped = read(c.text, {}, true);
+    EXPECT_EQ(skipped.skipped_lines, 1u);
+  }
+  // A comma-separated file's wrong line keeps the field-count message: it is no decimal comma.
+  try {
+    read("1,2,3\n4,5,6,7\n");
+    ADD_FAILURE() << "no error";
+  } catch (const SampleFileError& error) {
+    EXPECT_NE(std::string(error.what()).find("fields where the data lines have 3"),
+              std::string::npos)
+        << error.what();
+  }
 }
 
 TEST(SampleFile, ASemicolonSeparatedFileReadsItsCommasAsDecimalPoints) {
