@@ -68,7 +68,8 @@ class SampleFileError : public std::runtime_error {
 //   spreadsheet's export): from that line on ';' separates and ',' is a decimal comma, so
 //   "1,5;2,5;3,5" is the sample (1.5, 2.5, 3.5).
 // - A first data line written with decimal commas between blanks ("1,5 2,5 3,5") is an error
-//   even with skip_bad: read the usual way it would give six fields and the wrong columns.
+//   even with skip_bad: read the usual way it would give six fields and the wrong columns. A
+//   later one whose field count is thereby wrong is a malformed line saying so, with its number.
 // - Every data line has as many fields as the first one: a line with more or fewer is malformed.
 // - Before the header or the first data line, a line with fewer than three numbers is metadata
 //   when it is one "key,value" pair (a logger's "Fs,50.00", "Initialization time,60";
