@@ -25,6 +25,7 @@
 #include <nlohmann/json.hpp>
 
 #include "magcal/input/sample_file.hpp"
+#include "magcal/motioncal_format.hpp"
 
 namespace magcal::input {
 namespace {
@@ -456,12 +457,10 @@ void populate(const void* data, std::size_t bytes) {
 #endif
 }
 
-// The PJRC MotionCal serial format: "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" (accelerometer 8192 LSB/g,
-// gyroscope 16 LSB/(deg/s), magnetometer 10 LSB/uT); the magnetometer is fields 7-9.
-constexpr std::size_t kMotionCalRawFields = 9;
-// MotionCal's magnetometer fields are integers of 0.1 uT (10 per uT): read in uT.
-constexpr double kMotionCalRawPerMicrotesla = 10.0;
-constexpr std::array<std::size_t, 3> kMotionCalRawColumns{6, 7, 8};
+// MotionCal's magnetometer fields (magcal/motioncal_format.hpp), read in uT.
+constexpr std::array<std::size_t, 3> kMotionCalRawColumns{kMotionCalRawFirstMagnetometerField,
+                                                          kMotionCalRawFirstMagnetometerField + 1,
+                                                          kMotionCalRawFirstMagnetometerField + 2};
 
 // The reader's state: what has been seen so far.
 enum class ReaderState {
@@ -564,12 +563,15 @@ class SampleFileReader {
     // A property of the file, so an error even with skip_bad: every line would be misread.
     if (field_count_ == 0 && !motioncal_raw && !semicolon_separated_ &&
         uses_decimal_commas(trimmed)) {
-      throw SampleFileError(
-          line_number, "line " + std::to_string(line_number) + ": " + in_quotes(trimmed) +
-                           " is written with decimal commas, which would read as " +
-                           std::to_string(fields_.size()) +
-                           " fields; save the file with decimal points, or with ';' between the "
-                           "fields (then its commas are read as decimal points)");
+      throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " +
+                                             decimal_commas_problem(trimmed));
+    }
+    // A later line with decimal commas among decimal points: named as such, not as a field
+    // count. Only a line whose field count is already wrong is looked at: good lines pay nothing.
+    if (field_count_ != 0 && fields_.size() != field_count_ && !motioncal_raw &&
+        !semicolon_separated_ && uses_decimal_commas(trimmed)) {
+      skip_or_throw(line_number, decimal_commas_problem(trimmed));
+      return;
     }
     if (!columns_known_ && !choose_default_columns(line_number)) {
       ++file_.skipped_lines;  // only reached with skip_bad
@@ -606,6 +608,14 @@ class SampleFileReader {
   // The input's size in bytes, when known: the samples are reserved once for it after the
   // first lines show how long a line is, so they are not copied as they grow.
   void expect_bytes(std::size_t bytes) { expected_bytes_ = bytes; }
+
+  // What is wrong with `line`, written with decimal commas and split into fields_.
+  std::string decimal_commas_problem(std::string_view line) const {
+    return in_quotes(line) + " is written with decimal commas, which would read as " +
+           std::to_string(fields_.size()) +
+           " fields; save the file with decimal points, or with ';' between the fields (then its "
+           "commas are read as decimal points)";
+  }
 
   // A malformed line that the line splitter found: skipped and counted with skip_bad.
   void skip_or_throw(std::size_t line_number, const std::string& problem) {
