@@ -460,8 +460,18 @@ async function checkLiveFit(page, base) {
                 async () => (await data(page, '#figure-card', 'calibration')).startsWith(`live ${fit.session_id}`) &&
                             Number(await data(page, '#cal-3d', 'points')) > 0);
   check(true, 'live: the calibrated cloud uses the live fit while collecting');
-  const rows = await page.locator('#live-checks tr[data-code]').count();
-  check(rows === fit.quality.checks.length && rows >= 5, `live: every quality figure is shown beside its limit (${rows})`);
+  // The rows of the fit the page shows now, which may be newer than `fit` (a fit's checks can
+  // differ in number): read while the page and the daemon show one fit, before and after.
+  const shown = await waitFor('the quality rows of one live fit', async () => {
+    const before = Number(await text(page, '#live-samples'));
+    const rows = await page.locator('#live-checks tr[data-code]').count();
+    const now = (await apiJson(base, '/status')).live_fit;
+    const after = Number(await text(page, '#live-samples'));
+    return now && now.samples === before && before === after
+      ? { rows, expected: now.quality.checks.length } : null;
+  }, 30000, 200);
+  check(shown.rows === shown.expected && shown.rows >= 5,
+        `live: every quality figure is shown beside its limit (${shown.rows} of ${shown.expected})`);
   await waitFor('ready to stop', async () => (await data(page, '#live-card', 'state')) === 'ready', 60000, 250);
   const ready = await text(page, '#live-ready');
   const passes = await page.locator('#live-checks tr[data-code]').evaluateAll((trs) => trs.map((tr) => tr.dataset.pass));
