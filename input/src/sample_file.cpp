@@ -334,20 +334,39 @@ constexpr std::array<const char*, 8> kMagnetometerStems{
     "m", "mag", "magn", "magnet", "magnetometer", "compass", "h", "field"};
 constexpr std::array<const char*, 9> kOtherSensorStems{
     "a", "acc", "accel", "accelerometer", "g", "gyr", "gyro", "gyroscope", "w"};
-// Suffixes that leave the meaning alone: mx_raw, magx_ut.
-constexpr std::array<const char*, 6> kNameSuffixes{"", "raw", "ut", "ga", "mg", "counts"};
+// Suffixes that leave the meaning alone: none, "raw" or a unit in any spelling of the unit
+// table (mx_raw, magx_ut, mag_x_gauss).
+bool is_name_suffix(std::string_view suffix) {
+  if (suffix.empty() || suffix == "raw") return true;
+  const std::optional<Unit> unit = parse_unit(suffix);
+  return unit && *unit != Unit::unknown;
+}
 
 template <std::size_t N>
 bool names_axis_of(std::string_view name, int axis, const std::array<const char*, N>& stems) {
   const std::string n = normalised_name(name);
   const char letter = "xyz"[axis];
   for (const char* stem : stems) {
-    for (const char* suffix : kNameSuffixes) {
-      if (n == std::string(stem) + letter + suffix) return true;     // magx, mxraw
-      if (n == std::string(1, letter) + stem + suffix) return true;  // xmag
-    }
+    // magx, mxraw; xmag
+    for (const std::string& head : {std::string(stem) + letter, std::string(1, letter) + stem})
+      if (n.starts_with(head) && is_name_suffix(std::string_view(n).substr(head.size())))
+        return true;
   }
   return false;
+}
+
+// The axis and unit of a header name that gives both: magcald's "x_uT" (parse_axis_column), or
+// a magnetometer column with a unit after its last separator, "mx_uT", "mag_x_mG".
+std::optional<AxisColumn> unit_named_column(std::string_view name) {
+  if (auto column = parse_axis_column(name)) return column;
+  const std::size_t cut = name.find_last_of("_.- ");
+  if (cut == std::string_view::npos) return std::nullopt;
+  const std::optional<Unit> unit = parse_unit(name.substr(cut + 1));
+  if (!unit || *unit == Unit::unknown) return std::nullopt;
+  for (int axis = 0; axis < 3; ++axis)
+    if (names_axis_of(name.substr(0, cut), axis, kMagnetometerStems))
+      return AxisColumn{axis, *unit};
+  return std::nullopt;
 }
 
 std::optional<int> other_sensor_axis(std::string_view name) {
@@ -649,7 +668,7 @@ class SampleFileReader {
     std::string listed;
     for (std::size_t i = 0; i < 3; ++i) {
       if (file_.columns[i] >= names.size()) return;
-      named[i] = parse_axis_column(names[file_.columns[i]]);
+      named[i] = unit_named_column(names[file_.columns[i]]);
       if (!named[i]) return;  // not all named by unit: the header fixes none
       listed += (i == 0 ? "" : ", ") + names[file_.columns[i]];
     }

@@ -512,7 +512,7 @@ TEST(SampleFile, AHeaderNamingTheColumnsByUnitSetsTheSamplesUnit) {
               Unit::unknown);
   }
   for (const char* text : {"x,y,z\n1,2,3\n", "mx,my,mz\n1,2,3\n", "x_uT,y_uT,z\n1,2,3\n", "1,2,3\n",
-                           "x_ut,y_ut,z_ut\n1,2,3\n"}) {
+                           "mx_raw,my_raw,mz_raw\n1,2,3\n"}) {
     EXPECT_EQ(read(text).unit, Unit::unknown) << text;
   }
   EXPECT_EQ(read("Raw:1,2,3,4,5,6,7,8,9\n").unit, Unit::microtesla);
@@ -522,6 +522,41 @@ TEST(SampleFile, AHeaderNamingTheColumnsByUnitSetsTheSamplesUnit) {
   } catch (const SampleFileError& error) {
     EXPECT_EQ(error.line(), 1U);
     EXPECT_NE(std::string(error.what()).find("x_uT, y_mG, z_uT in different units"),
+              std::string::npos)
+        << error.what();
+  }
+}
+
+// A unit suffix is read as --units reads a unit (any case, any spelling of the unit table),
+// after x, y, z or after a name the magnetometer-column table knows (mx, mag_x, compass_x, ...).
+TEST(SampleFile, AUnitSuffixIsReadInAnyCaseAfterAnyMagnetometerColumnName) {
+  struct Case {
+    const char* header;
+    Unit unit;
+  };
+  const Case cases[] = {
+      {"x_ut,y_ut,z_ut", Unit::microtesla},
+      {"X_UT,Y_UT,Z_UT", Unit::microtesla},
+      {"x_microtesla,y_microtesla,z_microtesla", Unit::microtesla},
+      {"mx_uT,my_uT,mz_uT", Unit::microtesla},
+      {"mx_ut,my_ut,mz_ut", Unit::microtesla},
+      {"mag_x_mG,mag_y_mG,mag_z_mG", Unit::milligauss},
+      {"MagX_gauss,MagY_gauss,MagZ_gauss", Unit::gauss},
+      {"compass_x_counts,compass_y_counts,compass_z_counts", Unit::counts},
+      {"t,ax,mx_\xc2\xb5T,my_\xc2\xb5T,mz_\xc2\xb5T", Unit::microtesla},
+  };
+  for (const Case& c : cases) {
+    const std::string header = c.header;
+    const bool wide = header.rfind("t,", 0) == 0;
+    const SampleFile file = read(header + (wide ? "\n8,9,1,2,3\n" : "\n1,2,3\n"));
+    EXPECT_EQ(file.unit, c.unit) << header;
+    EXPECT_EQ(file.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}})) << header;
+  }
+  try {
+    read("mx_uT,my_mG,mz_uT\n1,2,3\n", {}, true);
+    FAIL() << "read columns in two units";
+  } catch (const SampleFileError& error) {
+    EXPECT_NE(std::string(error.what()).find("mx_uT, my_mG, mz_uT in different units"),
               std::string::npos)
         << error.what();
   }

@@ -73,18 +73,27 @@ inline std::string axis_column_name(int axis, Unit unit) {
   return std::string(1, "xyz"[axis % 3]) + "_" + to_string(unit);
 }
 
+// The header line of x, y, z columns in `unit`, as GET /samples and the state dir's
+// samples.csv write it: "x_uT,y_uT,z_uT" (no line end).
+inline std::string axis_columns_header(Unit unit) {
+  return axis_column_name(0, unit) + "," + axis_column_name(1, unit) + "," +
+         axis_column_name(2, unit);
+}
+
 struct AxisColumn {
   int axis;  // 0 x, 1 y, 2 z
   Unit unit;
 };
 
-// The axis and unit of a column named by axis_column_name (exactly, any unit but unknown).
+// The axis and unit of a column named as axis_column_name names them, in any case and any
+// spelling parse_unit takes: "x_uT", "X_UT", "y_microtesla", "z_mG", "x_counts" (not unknown).
 inline std::optional<AxisColumn> parse_axis_column(std::string_view name) {
-  for (int axis = 0; axis < 3; ++axis)
-    for (const UnitInfo& info : kUnits)
-      if (info.unit != Unit::unknown && name == axis_column_name(axis, info.unit))
-        return AxisColumn{axis, info.unit};
-  return std::nullopt;
+  if (name.size() < 3 || name[1] != '_') return std::nullopt;
+  const int letter = std::tolower(static_cast<unsigned char>(name[0]));
+  if (letter < 'x' || letter > 'z') return std::nullopt;
+  const std::optional<Unit> unit = parse_unit(name.substr(2));
+  if (!unit || *unit == Unit::unknown) return std::nullopt;
+  return AxisColumn{letter - 'x', *unit};
 }
 
 // True for uT, gauss and mG: a value in them means the same field whatever the gain.
