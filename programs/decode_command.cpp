@@ -182,20 +182,15 @@ struct OutputUnits {
   double divisor = 1.0;
 };
 
-// MotionCal Raw: fields are integers of 0.1 uT (PJRC MotionCal: 10 LSB/uT).
-constexpr double kMotionCalPerMicrotesla = 10.0;
-
 // The output units for `format`, or a usage error message when --units asks for what the
 // stream cannot give.
 std::variant<OutputUnits, std::string> output_units_for(const DecodeCommandOptions& command,
                                                         protocol::Format format) {
   const protocol::DecoderOptions& options = command.decoder;
   if (format == protocol::Format::motioncal) {
-    if (!command.units) return OutputUnits{protocol::Units::microtesla, kMotionCalPerMicrotesla};
-    if (*command.units == protocol::Units::counts)
-      return std::string(
-          "--units counts: MotionCal Raw: lines carry 0.1 uT, not register "
-          "counts; give uT, gauss or mG (default uT)");
+    if (!command.units)
+      return OutputUnits{protocol::Units::microtesla, protocol::kMotionCalPerMicrotesla};
+    if (auto refusal = protocol::units_refusal(options, format)) return *refusal;
   }
   if (format == protocol::Format::ascii && command.units && *command.units != options.text_units &&
       !conversion_factor(options.text_units, *command.units)) {

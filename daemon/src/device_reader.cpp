@@ -153,6 +153,7 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
     samples_.clear();
     const protocol::DecoderCounters before = decoder_->counters();
     decoder_->feed(buffer_.data(), bytes, samples_);
+    if (!samples_.empty() && units_refused()) samples_.clear();
     const protocol::DecoderCounters& after = decoder_->counters();
     const auto now = Clock::now();
     // A reading (kept or an overflow) means a sensor; heartbeats alone mean none.
@@ -198,6 +199,7 @@ void DeviceReader::disconnect(const std::string& reason) {
   close_port();
   ack_parser_ = {};
   last_gain_.reset();
+  logged_units_refusal_ = false;
   {
     std::lock_guard lock(status_mutex_);
     connected_ = false;
@@ -215,18 +217,38 @@ void DeviceReader::disconnect(const std::string& reason) {
   schedule_reopen();
 }
 
-protocol::DecoderOptions DeviceReader::decoder_options() const {
+protocol::DecoderOptions decoder_options(const DeviceConfig& config) {
   protocol::DecoderOptions options;
-  options.format = config_.format;
-  options.chip = config_.chip;
-  options.units = config_.units;
-  options.text_units = config_.input_units;
+  options.format = config.format;
+  options.chip = config.chip;
+  options.units = config.units;
+  options.text_units = config.input_units;
   return options;
+}
+
+bool DeviceReader::units_refused() {
+  const auto refusal = protocol::units_refusal(decoder_options(), decoder_->format());
+  if (!refusal) return false;
+  const std::string reason = "the device sends " +
+                             std::string(protocol::to_string(decoder_->format())) +
+                             ", whose samples are refused: " + *refusal;
+  {
+    std::lock_guard lock(status_mutex_);
+    error_ = reason;
+  }
+  if (!logged_units_refusal_) log::error("device " + config_.display_path + ": " + reason);
+  logged_units_refusal_ = true;
+  return true;
 }
 
 protocol::Units DeviceReader::sample_units() const {
   std::lock_guard lock(status_mutex_);
   return protocol::output_units(decoder_options(), detected_format_);
+}
+
+protocol::Format DeviceReader::sample_format() const {
+  std::lock_guard lock(status_mutex_);
+  return detected_format_;
 }
 
 protocol::Chip DeviceReader::chip_in_use() const {

@@ -41,6 +41,9 @@ struct DeviceConfig {
   std::chrono::milliseconds stale_after{2000};
 };
 
+// The decoder a connection to `config`'s device gets.
+protocol::DecoderOptions decoder_options(const DeviceConfig& config);
+
 // What the bridge says about its sensor: heartbeat frames mean "bridge alive, no sensor".
 enum class SensorState {
   unknown,  // nothing decoded on this connection yet (or a format without heartbeats)
@@ -101,6 +104,8 @@ class DeviceReader {
   // The unit of the samples handed to the store (protocol::output_units of the format being
   // decoded): the configured unit, except ascii lines kept in their declared one.
   protocol::Units sample_units() const;
+  // The format being decoded (the detected one once known, else --format's).
+  protocol::Format sample_format() const;
   // The chip /status names and the exports' driver: identify's answer, else the chip of the
   // last binary frame, else the configured one.
   protocol::Chip sample_chip() const;
@@ -125,7 +130,10 @@ class DeviceReader {
   void read_more();
   void on_read(const boost::system::error_code& error, std::size_t bytes);
   void disconnect(const std::string& reason);
-  protocol::DecoderOptions decoder_options() const;
+  protocol::DecoderOptions decoder_options() const { return daemon::decoder_options(config_); }
+  // Why the detected format's samples cannot be had in --units (units_refusal), logged once per
+  // connection; its samples are then dropped, not stored in a unit they are not in.
+  bool units_refused();
   void close_port();  // clears TIOCEXCL, closes (no-op when closed)
   // I/O thread: queue a command frame, with `done` called once (answer, timeout, disconnect).
   void start_command(protocol::Command command, const std::vector<std::uint8_t>& args,
@@ -165,6 +173,7 @@ class DeviceReader {
   bool writing_ = false;
   std::uint16_t next_sequence_ = 1;
   std::optional<std::uint8_t> last_gain_;
+  bool logged_units_refusal_ = false;  // this connection's
 
   mutable std::mutex status_mutex_;  // guards the fields below (read by HTTP workers)
   bool connected_ = false;

@@ -201,6 +201,9 @@ int run(const Options& options, const std::vector<std::string>& args) {
   device_config.input_units = options.input_units;
   device_config.reconnect_max = options.reconnect_max;
   device_config.stale_after = options.stale_after;
+  // The format the stream is known to carry before a byte is read: --format's, or the
+  // simulator's own under auto.
+  magcal::protocol::Format known_format = options.format;
   if (is_sim(options.device)) {
     magcal::sim::SimOptions sim_options;
     try {
@@ -221,11 +224,18 @@ int run(const Options& options, const std::vector<std::string>& args) {
     }
     device_config.path = sim->slave_path();
     device_config.chip = sim_options.chip;
+    if (known_format == magcal::protocol::Format::automatic) known_format = sim_options.format;
     char rate[32];
     std::snprintf(rate, sizeof rate, "%g", sim_options.rate_hz);
     log::info("simulated bridge on " + sim->slave_path() + " at " + rate + " Hz");
   }
 
+  // The rule `magcal decode` refuses by; an auto-detected stream meets it at its first sample.
+  if (auto refusal =
+          magcal::protocol::units_refusal(decoder_options(device_config), known_format)) {
+    log::error("--device " + options.device + ": " + *refusal);
+    return kExitUsage;
+  }
   DeviceReader device(io, device_config, store);
   device.start();
   if (sim) sim->start();

@@ -84,7 +84,7 @@ const std::vector<cli::Option<Options>>& option_table() {
        }},
       {{"units", "U", "uT",
         "unit samples are stored and fitted in: uT, gauss, mG, or counts (binary frames are "
-        "converted by their own gain)"},
+        "converted by their own gain; MotionCal lines are 0.1 uT, never counts)"},
        [](Options& o, const std::string& v) {
          const auto units = protocol::parse_units(v);
          if (!units || *units == protocol::Units::unknown)

@@ -69,6 +69,18 @@ Units output_units(const DecoderOptions& options, Format detected) {
   return options.units;
 }
 
+const char* units_option(Format detected) {
+  return detected == Format::ascii ? "--input-units" : "--units";
+}
+
+std::optional<std::string> units_refusal(const DecoderOptions& options, Format detected) {
+  if (detected == Format::motioncal && options.units == Units::counts)
+    return std::string(
+        "--units counts: MotionCal Raw: lines carry 0.1 uT, not register counts; give uT, "
+        "gauss or mG (default uT)");
+  return std::nullopt;
+}
+
 std::uint8_t chip_id(Chip chip) {
   return chip == Chip::qmc5883l ? MAGCAL_CHIP_QMC5883L : MAGCAL_CHIP_HMC5883L;
 }

@@ -355,7 +355,9 @@ class MotionCalDecoder final : public TextDecoder {
       rest = comma == std::string_view::npos ? std::string_view() : rest.substr(comma + 1);
     }
     // MotionCal's integers are 0.1 uT each; counts keeps them as sent.
-    const double scale = conversion_factor(Units::microtesla, options_.units).value_or(10.0) * 0.1;
+    const double scale =
+        conversion_factor(Units::microtesla, options_.units).value_or(kMotionCalPerMicrotesla) /
+        kMotionCalPerMicrotesla;
     for (int k = 0; k < 3; ++k) xyz[k] = fields[6 + k] * scale;
     return LineResult::sample;
   }

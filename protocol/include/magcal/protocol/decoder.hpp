@@ -118,6 +118,18 @@ struct DecoderOptions {
 // The unit of the samples a decoder made with `options` hands on, once `detected` is the format
 // it decodes (for `automatic`, before detection: options.units).
 Units output_units(const DecoderOptions& options, Format detected);
+// The option (of magcald and `magcal decode`) that output_units follows for `detected`, for
+// advice: "--input-units" for ascii (a line's numbers stay in their declared unit, and counts
+// have no gain to convert by), else "--units".
+const char* units_option(Format detected);
+
+// MotionCal's magnetometer fields are integers of 0.1 uT (PJRC MotionCal: 10 per uT).
+inline constexpr double kMotionCalPerMicrotesla = 10.0;
+
+// Why samples of `detected` cannot be had in options.units, as a usage error naming --units,
+// or nullopt. MotionCal's integers are 0.1 uT, no register counts, so counts is refused for
+// them: `magcal decode` and magcald refuse alike, from this one rule.
+std::optional<std::string> units_refusal(const DecoderOptions& options, Format detected);
 
 class Decoder {
  public:
