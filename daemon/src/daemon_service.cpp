@@ -128,11 +128,22 @@ Reply DaemonService::fit(const json& body) {
           body["units"].is_string() ? parse_unit(body["units"].get<std::string>()) : std::nullopt;
       if (!units || *units == Unit::unknown)
         return error_reply(400, "BAD_REQUEST", "units must be one of " + unit_names());
-      if (!conversion_factor(stored_units, *units))
+      if (!conversion_factor(stored_units, *units)) {
+        // Advice names the option output_units follows for this format: --units for frames,
+        // --input-units for ascii lines, which only the user can say the unit of.
+        const protocol::Format format = device_.sample_format();
+        const std::string option = protocol::units_option(format);
+        const std::string wanted = to_string(*units);
+        const std::string advice = format == protocol::Format::ascii
+                                       ? "the device sends ascii lines, in " +
+                                             std::string(to_string(stored_units)) + " by " +
+                                             option + ": start magcald with " + option + " " +
+                                             wanted + " if they carry " + wanted
+                                       : "start magcald with " + option + " " + wanted;
         return error_reply(409, "UNITS_UNAVAILABLE",
                            std::string("the samples are stored in ") + to_string(stored_units) +
-                               " and cannot be converted to " + to_string(*units) +
-                               " (start magcald with --units " + to_string(*units) + ")");
+                               " and cannot be converted to " + wanted + " (" + advice + ")");
+      }
       options.units = *units;
     }
     if (body.contains("model") && !body["model"].is_null()) {
