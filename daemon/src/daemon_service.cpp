@@ -372,10 +372,8 @@ Reply DaemonService::samples(std::size_t from) {
   // The rows are those the session held when the request came; a collecting session's later
   // samples are for the next request, from X-Magcal-Samples-Next on.
   const std::size_t end = extent->samples;
-  // The header names the unit: "x_uT,y_uT,z_uT" (the stored samples.csv keeps "x,y,z").
-  const Unit unit = device_.sample_units();
-  std::string header = axis_column_name(0, unit) + "," + axis_column_name(1, unit) + "," +
-                       axis_column_name(2, unit) + "\n";
+  // The header names the unit: "x_uT,y_uT,z_uT", as the stored samples.csv does.
+  std::string header = axis_columns_header(device_.sample_units()) + "\n";
   Reply reply;
   reply.content_type = "text/csv; charset=utf-8";
   reply.headers = {{"X-Magcal-Session", extent->session_id},

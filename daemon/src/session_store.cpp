@@ -79,6 +79,7 @@ bool SessionStore::sync_pass() {
     std::optional<std::string> session_file;    // session.json content
     std::uint64_t version = 0;                  // ... of this version
     bool open_files = false;                    // create the dir and open samples.csv first
+    std::string samples_header;                 // ... whose header names the session's unit
     std::optional<SampleChunks::View> rewrite;  // samples.csv was deleted: write these anew
     std::string bytes;                          // sample lines to append
     std::size_t written = 0;                    // ... of which reached the file
@@ -97,6 +98,7 @@ bool SessionStore::sync_pass() {
       Stored& s = *owned;
       Job job;
       job.session = &s;
+      job.samples_header = storage::samples_header(s.units);
       job.open_files =
           !s.files_ready && !s.log_broken && !s.log_deleted && (s.collecting || !s.pending.empty());
       if (s.log_deleted) {
@@ -155,7 +157,8 @@ bool SessionStore::sync_pass() {
         job.session_saved = true;
     }
     if (job.open_files && job.session_saved) {
-      if (auto error = s.log.open(state_dir_.session_file(s.id, StateDir::kSamplesFile)))
+      if (auto error =
+              s.log.open(state_dir_.session_file(s.id, StateDir::kSamplesFile), job.samples_header))
         errors.push_back(*error);
       else
         s.files_ready = true;
@@ -169,7 +172,7 @@ bool SessionStore::sync_pass() {
         return next < view.to();
       };
       const storage::StatePath file = state_dir_.session_file(s.id, StateDir::kSamplesFile);
-      if (auto error = s.log.replace(file, next_block)) {
+      if (auto error = s.log.replace(file, job.samples_header, next_block)) {
         errors.push_back(*error);
       } else {
         s.files_ready = true;

@@ -245,7 +245,7 @@ void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) con
   if (loaded.bad_lines > 0) {
     // Keep what parses; the damaged original is set aside for a person to look at.
     const std::string moved = set_aside(samples_file, into);
-    std::string rewritten = storage::kSamplesHeader;
+    std::string rewritten = storage::samples_header(s.units);
     for (const auto& sample : loaded.samples) storage::append_sample_line(rewritten, sample);
     if (auto write_error = storage::write_file_atomic(session_file(s.id, kSamplesFile), rewritten))
       into.errors.push_back(*write_error);

@@ -5,7 +5,8 @@
 //
 // Layout (--state-dir):
 //   sessions/<id>/session.json   the session object plus its limits (replaced atomically)
-//   sessions/<id>/samples.csv    "x,y,z" header, one sample a line, appended, fdatasync'd <= 0.5 s
+//   sessions/<id>/samples.csv    "x_uT,y_uT,z_uT" header (older: "x,y,z"), one sample a line,
+//                                appended, fdatasync'd <= 0.5 s
 //   sessions/<id>/result.json    that session's latest fit {result_seq, fitted_at, verdict, result}
 //   sessions/<id>/verification.json  its latest verification (POST /verify) against a calibration
 //                                {result_seq, verified_at, verification}

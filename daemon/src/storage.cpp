@@ -13,10 +13,12 @@
 #include <ctime>
 #include <fstream>
 #include <sstream>
+#include <string_view>
 #include <system_error>
 #include <utility>
 
 #include "magcal/input/small_file.hpp"
+#include "magcal/units.hpp"
 #include "utc_time.hpp"
 
 namespace magcal::daemon::storage {
@@ -207,11 +209,17 @@ void append_sample_line(std::string& out, const Eigen::Vector3d& sample) {
   out.append(buffer, static_cast<std::size_t>(cursor - buffer));
 }
 
+std::string samples_header(const std::string& session_units) {
+  const std::optional<Unit> unit = parse_unit(session_units);
+  if (!unit || *unit == Unit::unknown) return "x,y,z\n";
+  return axis_columns_header(*unit) + "\n";
+}
+
 SampleLog::~SampleLog() {
   close();
 }
 
-std::optional<std::string> SampleLog::open(const StatePath& path) {
+std::optional<std::string> SampleLog::open(const StatePath& path, const std::string& header) {
   close();
   Fd dir;
   std::string name;
@@ -225,7 +233,7 @@ std::optional<std::string> SampleLog::open(const StatePath& path) {
   if (!S_ISREG(info.st_mode))
     return "refusing to append to " + path.full().string() + ": not a regular file";
   if (info.st_size == 0) {
-    if (auto error = write_all(file.get(), kSamplesHeader, std::strlen(kSamplesHeader)))
+    if (auto error = write_all(file.get(), header.data(), header.size()))
       return "cannot write " + path.full().string() + ": " + *error;
   }
   fd_ = file.release();
@@ -247,7 +255,7 @@ bool SampleLog::unlinked() const {
   return fd_ >= 0 && ::fstat(fd_, &info) == 0 && info.st_nlink == 0;
 }
 
-std::optional<std::string> SampleLog::replace(const StatePath& path,
+std::optional<std::string> SampleLog::replace(const StatePath& path, const std::string& header,
                                               const std::function<bool(std::string&)>& next_block) {
   close();
   Fd dir;
@@ -263,7 +271,7 @@ std::optional<std::string> SampleLog::replace(const StatePath& path,
     ::unlinkat(dir.get(), temp.c_str(), 0);
     return std::optional<std::string>(std::move(message));
   };
-  std::string block = kSamplesHeader;
+  std::string block = header;
   bool more = true;
   while (more) {
     more = next_block(block);
@@ -304,6 +312,20 @@ bool parse_line(const char* begin, const char* end, Eigen::Vector3d& sample) {
   return cursor == end;
 }
 
+// "x,y,z" (older daemons) or the columns named with a unit, "x_uT,y_uT,z_uT".
+bool is_samples_header(std::string_view line) {
+  if (line == "x,y,z") return true;
+  const auto unit_named = [&](int axis, std::string_view name) {
+    const auto column = parse_axis_column(name);
+    return column && column->axis == axis;
+  };
+  const auto first = line.find(',');
+  const auto second = first == std::string_view::npos ? first : line.find(',', first + 1);
+  return second != std::string_view::npos && unit_named(0, line.substr(0, first)) &&
+         unit_named(1, line.substr(first + 1, second - first - 1)) &&
+         unit_named(2, line.substr(second + 1));
+}
+
 }  // namespace
 
 LoadedSamples read_samples_csv(const fs::path& path) {
@@ -325,7 +347,8 @@ LoadedSamples read_samples_csv(const fs::path& path) {
       ++loaded.torn_lines;
       break;
     }
-    const bool header = first && std::string(cursor, newline) == "x,y,z";
+    const bool header = first && is_samples_header(std::string_view(
+                                     cursor, static_cast<std::size_t>(newline - cursor)));
     first = false;
     Eigen::Vector3d sample;
     if (!header) {

@@ -45,7 +45,10 @@ std::optional<std::filesystem::path> set_aside(const std::filesystem::path& path
 
 // One CSV line "x,y,z\n" with the shortest text that reads back to the same doubles.
 void append_sample_line(std::string& out, const Eigen::Vector3d& sample);
-inline constexpr const char* kSamplesHeader = "x,y,z\n";
+// samples.csv's header line: its columns named with the session's unit ("x_uT,y_uT,z_uT\n", as
+// GET /samples writes them, so `magcal fit` reads the unit from the file), or "x,y,z\n" for a
+// session whose unit is not known. Files of older daemons have "x,y,z"; both load.
+std::string samples_header(const std::string& session_units);
 
 // Append-only samples.csv: the fd only. The caller keeps the bytes not yet written (SessionStore
 // puts an unwritten rest back in front of what arrived since), so a temporarily full disk
@@ -57,17 +60,17 @@ class SampleLog {
   SampleLog(const SampleLog&) = delete;
   SampleLog& operator=(const SampleLog&) = delete;
 
-  // Creates the file with its header (or appends to an existing one).
-  std::optional<std::string> open(const StatePath& path);
+  // Creates the file with `header` (or appends to an existing one).
+  std::optional<std::string> open(const StatePath& path, const std::string& header);
   bool is_open() const { return fd_ >= 0; }
   // write() `bytes` and fdatasync(); `written` says how many reached the file (a prefix).
   std::optional<std::string> write_synced(const std::string& bytes, std::size_t& written);
   // True when the open file has no name left (its directory or the file was removed under the
   // daemon): what is written to it is gone at the next restart.
   bool unlinked() const;
-  // Replaces the file at `path` with the header and the blocks `next_block` appends until it
+  // Replaces the file at `path` with `header` and the blocks `next_block` appends until it
   // returns false (temp file, fdatasync, rename, fsync of the directory), then appends to it.
-  std::optional<std::string> replace(const StatePath& path,
+  std::optional<std::string> replace(const StatePath& path, const std::string& header,
                                      const std::function<bool(std::string&)>& next_block);
   void close();
 

@@ -164,7 +164,7 @@ TEST(Storage, SampleLinesRoundTripExactly) {
   const TempDir dir("magcald-unit");
   const fs::path file = dir.path / "samples.csv";
   storage::SampleLog log;
-  ASSERT_FALSE(log.open(file));
+  ASSERT_FALSE(log.open(file, storage::samples_header("uT")));
   const std::vector<Eigen::Vector3d> samples = {
       {-63.16, -209.61, -38.62}, {0.1 + 0.2, 1e-300, -4096}, {1.0 / 3.0, 2.0 / 3.0, 12345678.9}};
   std::string lines;

@@ -6,8 +6,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <csignal>
 #include <filesystem>
+#include <map>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "daemon_harness.hpp"
@@ -270,4 +273,163 @@ TEST(DaemonUnits, MagcalFitTakesTheUnitFromTheSamplesHeaderInEachUnit) {
       EXPECT_NE(ardupilot.err.find("counts"), std::string::npos) << ardupilot.err;
     }
   }
+}
+
+namespace {
+
+// One MotionCal Raw: line per reading of the simulated sensor in uT, as a sketch prints them
+// (the magnetometer in 0.1 uT).
+std::string raw_lines(int count) {
+  std::string text;
+  for (int i = 0; i < count; ++i) {
+    const int x = 100 + i % 7, y = -200 + i % 5, z = 300 + i % 3;
+    text += "Raw:0,0,8192,0,0,0," + std::to_string(x) + "," + std::to_string(y) + "," +
+            std::to_string(z) + "\r\n";
+  }
+  return text;
+}
+
+// The daemon started with `args`, expected to refuse them: its exit status, and its log.
+std::pair<int, std::string> refused_start(const std::vector<std::string>& args) {
+  DaemonConfig config;
+  config.args = args;
+  DaemonProcess daemon(config);
+  daemon.start();
+  const auto status = daemon.wait_exit(10s);
+  if (!status) return {-1, daemon.log_text()};
+  return {exit_code(*status), daemon.log_text()};
+}
+
+constexpr const char* kMotionCalRefusal =
+    "--units counts: MotionCal Raw: lines carry 0.1 uT, not register counts";
+
+}  // namespace
+
+// MotionCal's integers are 0.1 uT, no register counts: the daemon stores them in uT (or gauss,
+// mG) and refuses --units counts for them by the rule `magcal decode` refuses it by.
+TEST(DaemonUnits, MotionCalLinesAreStoredInMicroteslaAndCountsIsRefusedAtStart) {
+  // A format known at start (the simulator's own, or --format): refused before serving.
+  for (const std::vector<std::string>& args :
+       {std::vector<std::string>{"--device", "sim:format=motioncal,rate=200", "--units", "counts"},
+        std::vector<std::string>{"--device", "sim", "--format", "motioncal", "--units",
+                                 "COUNTS"}}) {
+    const auto [code, log] = refused_start(args);
+    EXPECT_EQ(code, 2) << log;
+    EXPECT_NE(log.find(kMotionCalRefusal), std::string::npos) << log;
+  }
+
+  DaemonConfig config;
+  config.args = {"--device", "sim:format=motioncal,rate=200"};
+  DaemonProcess daemon(config);
+  start_healthy(daemon);
+  ASSERT_EQ(daemon.post("/start").status, 201);
+  ASSERT_TRUE(wait_until([&] { return session_samples(daemon) >= 600; }, 60s));
+  ASSERT_EQ(daemon.post("/stop").status, 200);
+  EXPECT_EQ(daemon.status()["units"], "uT");
+  EXPECT_EQ(daemon.get("/samples").body.rfind("x_uT,y_uT,z_uT\n", 0), 0u);
+  const auto fitted = daemon.post("/fit");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  EXPECT_EQ(fitted.json()["units"], "uT");
+  // The simulator's field in uT (48), not the 480 its 0.1 uT integers would read as counts.
+  const double radius = fitted.json()["calibration"]["field_radius"].get<double>();
+  EXPECT_GT(radius, 22);
+  EXPECT_LT(radius, 67);
+}
+
+// Under --format auto the format is known at the first line: Raw: lines under --units counts
+// are then refused, with the reason in /status, and none is stored as counts.
+TEST(DaemonUnits, DetectedMotionCalLinesUnderUnitsCountsAreRefusedWithAReason) {
+  PtyPair pty;
+  DaemonConfig config;
+  config.args = {"--device", pty.slave_path(), "--format", "auto", "--units", "counts"};
+  DaemonProcess daemon(config);
+  start_healthy(daemon);
+  ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 10s)) << daemon.log_text();
+  ASSERT_EQ(daemon.post("/start").status, 201);
+  pty.write(raw_lines(50));
+  ASSERT_TRUE(wait_until(
+      [&] { return daemon.status()["counters"]["frames_ok"].get<std::uint64_t>() == 50; }, 20s));
+  const json device = daemon.status()["device"];
+  EXPECT_EQ(device["format"], "motioncal");
+  ASSERT_TRUE(device["error"].is_string()) << device.dump();
+  EXPECT_NE(device["error"].get<std::string>().find(kMotionCalRefusal), std::string::npos)
+      << device.dump();
+  EXPECT_EQ(session_samples(daemon), 0u);
+  EXPECT_NE(daemon.log_text().find(kMotionCalRefusal), std::string::npos);
+}
+
+// The 409 of a /fit in a unit the samples cannot be converted to names the option that decides
+// their unit: --input-units for ascii lines, --units for binary frames.
+TEST(DaemonUnits, UnitsUnavailableAdviceNamesTheOptionThatDecidesTheUnit) {
+  {
+    DaemonConfig config;
+    config.args = {"--device", "sim:format=ascii,rate=200"};
+    DaemonProcess daemon(config);
+    start_healthy(daemon);
+    ASSERT_TRUE(wait_until([&] { return daemon.status()["device"]["format"] == "ascii"; }, 20s));
+    const auto refused = daemon.post("/fit", R"({"units": "uT"})");
+    EXPECT_EQ(refused.status, 409) << refused.body;
+    EXPECT_EQ(refused.json()["error"]["message"],
+              "the samples are stored in counts and cannot be converted to uT (the device sends "
+              "ascii lines, in counts by --input-units: start magcald with --input-units uT if "
+              "they carry uT)");
+  }
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {"--units", "counts"});
+  const auto refused = daemon->post("/fit", R"({"units": "mG"})");
+  EXPECT_EQ(refused.status, 409) << refused.body;
+  EXPECT_EQ(refused.json()["error"]["message"],
+            "the samples are stored in counts and cannot be converted to mG (start magcald with "
+            "--units mG)");
+}
+
+// The state dir's samples.csv names its unit as GET /samples does, so `magcal fit` reads it
+// without --units; a file of an older daemon ("x,y,z") still loads.
+TEST(DaemonUnits, TheStoredSamplesFileNamesItsUnitAndOldFilesStillLoad) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path());
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  pty.write(frames(2, 600, 9));
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 20s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const std::string id = daemon->status()["session"]["id"];
+  const auto file = daemon->state_dir() / "sessions" / id / "samples.csv";
+  // Written and synced within 0.5 s of arriving: 600 lines and the header.
+  ASSERT_TRUE(wait_until(
+      [&] {
+        const std::string lines = read_text(file);
+        return std::count(lines.begin(), lines.end(), '\n') == 601;
+      },
+      10s));
+  const std::string text = read_text(file);
+  EXPECT_EQ(text.rfind("x_uT,y_uT,z_uT\n", 0), 0u) << text.substr(0, 40);
+
+  TempDir scratch("magcal-units-state");
+  const RunResult ardupilot =
+      run({MAGCAL_PATH, "fit", "--format", "ardupilot", file.string()}, scratch.path());
+  EXPECT_EQ(ardupilot.exit_code, 0) << ardupilot.err;
+  EXPECT_NE(ardupilot.out.find("input units uT"), std::string::npos) << ardupilot.out;
+
+  // An older daemon's session beside it, its file headed "x,y,z", both loaded by a restart.
+  const std::string old_id = "20261201-120000-1";
+  const auto old_dir = daemon->state_dir() / "sessions" / old_id;
+  std::filesystem::create_directories(old_dir);
+  write_text(old_dir / "session.json",
+             R"({"id": "20261201-120000-1", "state": "stopped", "samples": 3, "units": "uT",
+                 "started_at": "2026-12-01T12:00:00Z", "stop_reason": "requested"})");
+  write_text(old_dir / "samples.csv", "x,y,z\n1,2,3\n4,5,6\n7,8,9\n");
+  daemon->send_signal(SIGTERM);
+  const auto status = daemon->wait_exit(10s);
+  ASSERT_TRUE(status);
+  EXPECT_EQ(exit_code(*status), 0) << daemon->log_text();
+  daemon->start();
+  ASSERT_TRUE(daemon->wait_healthy()) << daemon->log_text();
+  const json sessions = daemon->get("/sessions").json();
+  std::map<std::string, std::uint64_t> samples;
+  for (const json& s : sessions["sessions"]) samples[s["id"]] = s["samples"];
+  EXPECT_EQ(samples[id], 600u) << sessions.dump();
+  EXPECT_EQ(samples[old_id], 3u) << sessions.dump();
+  EXPECT_TRUE(daemon->status()["storage"]["set_aside"].empty()) << daemon->status().dump();
+  EXPECT_EQ(read_text(old_dir / "samples.csv"), "x,y,z\n1,2,3\n4,5,6\n7,8,9\n");
+  EXPECT_EQ(read_text(file), text);
 }

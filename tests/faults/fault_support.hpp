@@ -88,8 +88,10 @@ inline std::vector<Reading> parse_samples_csv(const std::string& text) {
   bool header = true;
   while (std::getline(in, line)) {
     if (header) {
-      // samples.csv on disk, or /samples naming its unit.
-      EXPECT_TRUE(line == "x,y,z" || line == "x_counts,y_counts,z_counts") << line;
+      // samples.csv on disk or /samples, both naming their unit (older files: "x,y,z").
+      EXPECT_TRUE(line == "x,y,z" || line == "x_counts,y_counts,z_counts" ||
+                  line == "x_uT,y_uT,z_uT")
+          << line;
       header = false;
       continue;
     }
