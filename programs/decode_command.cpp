@@ -189,11 +189,9 @@ std::variant<OutputUnits, std::string> output_units_for(const DecodeCommandOptio
                                                         protocol::Format format) {
   const protocol::DecoderOptions& options = command.decoder;
   if (format == protocol::Format::motioncal) {
-    if (!command.units) return OutputUnits{protocol::Units::microtesla, kMotionCalRawPerMicrotesla};
-    if (*command.units == protocol::Units::counts)
-      return std::string(
-          "--units counts: MotionCal Raw: lines carry 0.1 uT, not register "
-          "counts; give uT, gauss or mG (default uT)");
+    if (!command.units)
+      return OutputUnits{protocol::Units::microtesla, kMotionCalRawPerMicrotesla};
+    if (auto refusal = protocol::units_refusal(options, format)) return *refusal;
   }
   if (format == protocol::Format::ascii && command.units && *command.units != options.text_units &&
       !conversion_factor(options.text_units, *command.units)) {

@@ -78,6 +78,7 @@ struct SessionStore::SyncJob {
   std::optional<std::string> session_file;    // session.json content
   std::uint64_t version = 0;                  // ... of this version
   bool open_files = false;                    // create the dir and open samples.csv first
+  std::string samples_header;                 // ... whose header names the session's unit
   std::optional<SampleChunks::View> rewrite;  // samples.csv was deleted: write these anew
   std::string bytes;                          // sample lines to append
   std::size_t written = 0;                    // ... of which reached the file
@@ -118,6 +119,7 @@ bool SessionStore::sync_pass() {
 std::optional<SessionStore::SyncJob> SessionStore::take_sync_job_locked(Stored& s) {
   SyncJob job;
   job.session = &s;
+  job.samples_header = storage::samples_header(s.units);
   job.open_files =
       !s.files_ready && !s.log_broken && !s.log_deleted && (s.collecting || !s.pending.empty());
   if (s.log_deleted) {
@@ -165,7 +167,8 @@ bool SessionStore::write_session_files(SyncJob& job, std::vector<std::string>& e
       job.session_saved = true;
   }
   if (job.open_files && job.session_saved) {
-    if (auto error = s.log.open(state_dir_.session_file(s.id, StateDir::kSamplesFile)))
+    if (auto error =
+            s.log.open(state_dir_.session_file(s.id, StateDir::kSamplesFile), job.samples_header))
       errors.push_back(*error);
     else
       s.files_ready = true;
@@ -201,7 +204,7 @@ void SessionStore::rewrite_samples(SyncJob& job, std::vector<std::string>& error
     return next < view.to();
   };
   const storage::StatePath file = state_dir_.session_file(s.id, StateDir::kSamplesFile);
-  if (auto error = s.log.replace(file, next_block)) {
+  if (auto error = s.log.replace(file, job.samples_header, next_block)) {
     errors.push_back(*error);
     return;
   }
