@@ -5,7 +5,8 @@
 // (a rotation ended by anything but its coverage target or --timeout), could not fit or verify,
 // or the export refused, 2 error (or Ctrl-C, after the session was stopped). With --until-pass,
 // a unit that fails or is not completed is turned again, up to --attempts times; the status is
-// the last attempt's.
+// the last attempt's. An export refusal no rotation can change (report's refusal table) ends
+// the run at once.
 #include <fcntl.h>
 #include <signal.h>
 #include <unistd.h>
@@ -53,7 +54,8 @@ constexpr const char* kRunAbout =
     "completed (the session was stopped by something other than the coverage target or\n"
     "--timeout: another client's /stop, a daemon restart, max_samples or duration), could not\n"
     "fit or verify, or the export refused (the daemon's code on stderr); 2 error; Ctrl-C stops\n"
-    "the session and exits 2. With --until-pass the status is the last attempt's.\n";
+    "the session and exits 2. With --until-pass the status is the last attempt's; an export\n"
+    "refusal that does not depend on the samples ends the run at once, exit 1:";
 
 // Set by SIGINT/SIGTERM; the wait loop notices it within one poll.
 std::atomic<bool> g_interrupted{false};
@@ -282,6 +284,9 @@ struct Attempt {
   int exit_code = 0;  // 0 pass, 3 fail, 1 not completed, could not fit or verify, export refused
   json reply;         // the result, verification or refusal JSON
   std::string export_text;  // with --export: the export of the result
+  // Set when no new rotation can change the outcome (a refusal of the setup, not the samples):
+  // --until-pass ends here.
+  std::optional<std::string> final_reason;
 };
 
 // Names the failing checks on stderr; true when the reply passed. Without acceptance limits
@@ -312,12 +317,12 @@ bool report_acceptance(const json& reply, const json& fit) {
 // Failure{2} for an error (which no new attempt mends).
 Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
   const RotationEnd first = collect(daemon, options, "rotation 1");
-  if (!first.completed) return {1, not_completed(first), {}};
+  if (!first.completed) return {1, not_completed(first), {}, {}};
   int status = 0;
   const json fit = daemon.request_json("POST", "/fit", options.fit_body, &status);
   if (status == 422) {
     std::fprintf(stderr, "magcal run: cannot calibrate: %s\n", error_text(fit).c_str());
-    return {1, fit, {}};
+    return {1, fit, {}, {}};
   }
   if (status != 200) throw Failure{2, "POST /fit: " + error_text(fit)};
   // POST /fit fits the daemon's current session: one another client started after this
@@ -328,7 +333,7 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
     replaced.why = "another client's session " + fit.value("session_id", "?") +
                    " was the daemon's current one when this run fitted";
     std::fprintf(stderr, "magcal run: %s\n", replaced.why.c_str());
-    return {1, not_completed(replaced), {}};
+    return {1, not_completed(replaced), {}, {}};
   }
   Attempt attempt;
   attempt.reply = fit;
@@ -340,9 +345,20 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
     const auto [code, text] = daemon.request("GET", path);
     if (code == 422) {  // the target refuses this calibration: as `magcal fit --format`, exit 1
       const json refusal = json::parse(text, nullptr, false);
-      std::fprintf(stderr, "magcal run: export refused (%s)\n",
-                   refusal.is_discarded() ? text.c_str() : error_text(refusal).c_str());
-      return {1, fit, {}};
+      const std::string why = refusal.is_discarded() ? text : error_text(refusal);
+      std::fprintf(stderr, "magcal run: export refused (%s)\n", why.c_str());
+      Attempt refused{1, fit, {}, std::nullopt};
+      // A code this client does not know is taken as sample-dependent: turning again costs
+      // time, never a wrong pass.
+      const std::string refusal_code =
+          refusal.is_object() && refusal.contains("error") && refusal["error"].is_object()
+              ? refusal["error"].value("code", std::string())
+              : std::string();
+      const auto reason = report::parse_export_refusal(refusal_code);
+      if (reason && !report::depends_on_samples(*reason))
+        refused.final_reason = "the export refusal " + refusal_code +
+                               " does not depend on the samples: no rotation can change it";
+      return refused;
     }
     if (code != 200) {
       const json reply = json::parse(text, nullptr, false);
@@ -353,7 +369,7 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
   }
   if (options.verify) {
     const RotationEnd second = collect(daemon, options, "rotation 2 (verification)");
-    if (!second.completed) return {1, not_completed(second), {}};
+    if (!second.completed) return {1, not_completed(second), {}, {}};
     // This rotation's calibration on the second rotation's samples: "latest" would take a fit
     // another client made meanwhile, even one of the second rotation itself.
     json body = {{"calibration", rotation}, {"session", second.session.value("id", "")}};
@@ -362,7 +378,7 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
     attempt.reply = daemon.request_json("POST", "/verify", body, &status);
     if (status == 422) {
       std::fprintf(stderr, "magcal run: cannot verify: %s\n", error_text(attempt.reply).c_str());
-      return {1, attempt.reply, {}};
+      return {1, attempt.reply, {}, {}};
     }
     if (status != 200) throw Failure{2, "POST /verify: " + error_text(attempt.reply)};
   }
@@ -400,10 +416,11 @@ void write_whole(const std::string& path, const std::string& text) {
 int run(int argc, char** argv) {
   const RunOptions options = parse_arguments(argc, argv);
   if (options.help) {
-    std::fputs((std::string(kRunUsageLine) + "\n\n" + kRunAbout + "\noptions:\n" +
-                cli::options_help(run_options()))
-                   .c_str(),
-               stdout);
+    std::fputs(
+        (std::string(kRunUsageLine) + "\n\n" + kRunAbout + " " +
+         report::export_refusal_names(false) + ".\n\noptions:\n" + cli::options_help(run_options()))
+            .c_str(),
+        stdout);
     return 0;
   }
   struct sigaction action = {};
@@ -423,11 +440,18 @@ int run(int argc, char** argv) {
                      "--fit-body): --until-pass took the first fit not judged poor\n");
       break;
     }
+    if (last.final_reason) {
+      // Said even with --quiet: the run ends before the attempts it was given.
+      if (options.until_pass)
+        std::fprintf(stderr, "magcal run: attempt %d of %d: %s; not turning the unit again\n", n,
+                     attempts, last.final_reason->c_str());
+      break;
+    }
     if (n < attempts && !options.quiet)
       std::fprintf(stderr, "magcal run: attempt %d of %d did not pass; turn the unit again\n", n,
                    attempts);
   }
-  if (options.until_pass && !options.quiet && last.exit_code != 0)
+  if (options.until_pass && !options.quiet && last.exit_code != 0 && !last.final_reason)
     std::fprintf(stderr, "magcal run: no pass in %d attempts\n", attempts);
   std::fputs((last.reply.dump(2) + "\n").c_str(), stdout);
   std::fflush(stdout);

@@ -228,6 +228,19 @@ TEST(ArdupilotExport, RawCountsAreRefusedNotExportedWithAWarning) {
   }
 }
 
+// The refusal table: every code parses back to its refusal, and only the units refusal is one
+// no new rotation can change (--until-pass stops on it at once).
+TEST(ExportRefusals, EachCodeParsesBackAndOnlyTheUnitsRefusalIgnoresTheSamples) {
+  for (const auto refusal : {ExportRefusal::ardupilot_limits, ExportRefusal::px4_limits,
+                             ExportRefusal::units_not_physical, ExportRefusal::not_a_float}) {
+    EXPECT_EQ(parse_export_refusal(to_string(refusal)), refusal) << to_string(refusal);
+    EXPECT_EQ(depends_on_samples(refusal), refusal != ExportRefusal::units_not_physical)
+        << to_string(refusal);
+  }
+  EXPECT_FALSE(parse_export_refusal("TOO_FEW_SAMPLES").has_value());
+  EXPECT_EQ(export_refusal_names(false), "UNITS_NOT_PHYSICAL");
+}
+
 // PX4's checks: an offset beyond 1.3 G (its calibration warns of saturation) or a field
 // outside the 0.05..0.85 G its EKF2 takes for Earth's is refused. Samples in uT fitted as if
 // they were gauss (field 48 "G") or mG (0.048 G) are the unit mistakes this catches.

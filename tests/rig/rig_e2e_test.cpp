@@ -700,6 +700,31 @@ TEST_F(Rig, MagcalRunSaysWhyTheDaemonRefusedTheExport) {
   EXPECT_FALSE(fs::exists(exported));
 }
 
+// --until-pass does not turn a unit again for a refusal of the setup: a result in counts is
+// refused for ArduPilot on every rotation, so the run ends after the first with exit 1.
+TEST_F(Rig, UntilPassEndsAtOnceOnAnExportRefusalNoRotationCanChange) {
+  DaemonConfig c;
+  c.args = {"--device", "sim:rate=500,seed=46", "--units", "counts", "--config", config().string()};
+  DaemonProcess daemon(c);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  const fs::path exported = dir_.path() / "unit.param";
+  const auto r = run(
+      rig_run(daemon, {"--until-coverage", "0.8", "--timeout", "60", "--quiet", "--until-pass",
+                       "--attempts", "3", "--export", "ardupilot", "--output", exported.string()}),
+      dir_.path());
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("export refused (UNITS_NOT_PHYSICAL: "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("attempt 1 of 3: the export refusal UNITS_NOT_PHYSICAL does not depend "
+                       "on the samples"),
+            std::string::npos)
+      << r.err;
+  EXPECT_EQ(r.err.find("turn the unit again"), std::string::npos) << r.err;
+  EXPECT_EQ(daemon.get("/sessions").json()["sessions"].size(), 1u);  // one rotation, not three
+  EXPECT_EQ(json::parse(r.out)["units"], "counts");
+  EXPECT_FALSE(fs::exists(exported));
+}
+
 // The client reads a token file by magcald's rules: a Windows line end is trimmed, a file group
 // or others may write is refused. Run as an unprivileged user: root would read any file.
 TEST_F(Rig, MagcalRunReadsTheTokenFileAsMagcaldDoes) {

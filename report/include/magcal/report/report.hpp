@@ -85,17 +85,34 @@ inline constexpr int kMaxOrientation = 37;
 // what it may be.
 bool set_export_option(ExportOptions& options, const std::string& name, const std::string& value);
 
+// Why a target refuses an export: the code of a 422 from the daemon (web/API.md). One table
+// (exports.cpp) gives each its spelling and whether it follows from the samples.
+enum class ExportRefusal {
+  ardupilot_limits,    // ARDUPILOT_LIMITS: the fitted DIA, ODI, offset or field break ArduPilot's
+  px4_limits,          // PX4_LIMITS: the fitted offset or field break PX4's
+  units_not_physical,  // UNITS_NOT_PHYSICAL: the result is in counts (the daemon's --units)
+  not_a_float,         // NOT_A_FLOAT: a fitted value no C float holds
+};
+const char* to_string(ExportRefusal refusal);
+std::optional<ExportRefusal> parse_export_refusal(const std::string& text);
+// True when the refusal is about the fitted values, so another rotation of the unit may be
+// exported; false when it follows from the setup alone and refuses every rotation alike.
+bool depends_on_samples(ExportRefusal refusal);
+// The codes whose depends_on_samples() is `depends`, as printed: "UNITS_NOT_PHYSICAL".
+std::string export_refusal_names(bool depends);
+
 // An export refused because the calibration breaks the target's limits (ArduPilot's DIA, ODI,
 // offset and field checks, a value no C float holds, a result in counts for an autopilot):
 // 422 from the daemon, exit 1 from `magcal fit`. what() says which limit and the value.
 class ExportRefused : public std::runtime_error {
  public:
-  ExportRefused(std::string code, const std::string& message)
-      : std::runtime_error(message), code_(std::move(code)) {}
-  const std::string& code() const { return code_; }
+  ExportRefused(ExportRefusal reason, const std::string& message)
+      : std::runtime_error(message), reason_(reason) {}
+  ExportRefusal reason() const { return reason_; }
+  std::string code() const { return to_string(reason_); }
 
  private:
-  std::string code_;
+  ExportRefusal reason_;
 };
 
 // Renders an export from the result JSON (so the daemon can export a stored result).
