@@ -125,6 +125,18 @@ json DeviceRoutes::device_json(const protocol::BridgeIdentity& id) const {
     out["range_ga"] = range ? json(*range) : json(nullptr);
     const auto lsb = protocol::lsb_per_gauss(*id.chip, static_cast<std::uint8_t>(id.gain_code));
     out["lsb_per_gauss"] = lsb ? json(*lsb) : json(nullptr);
+    // A simulator paced at a rate no chip has (tests run at 500 Hz for speed): said as such, so
+    // a rate outside `supported` is never passed off as the chip's.
+    if (simulator_rate_hz_) {
+      const double rate = simulator_rate_hz_();
+      const bool chips =
+          rate == std::floor(rate) && rate >= 0 && rate <= 255 &&
+          magcal_rate_supported(protocol::chip_id(*id.chip), static_cast<unsigned>(rate)) != 0;
+      if (!chips) {
+        out["rate_hz"] = rate;
+        out["simulated_rate"] = true;
+      }
+    }
   }
   return out;
 }

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <chrono>
+#include <functional>
 #include <map>
 #include <mutex>
 #include <string>
@@ -25,6 +26,11 @@ class DeviceRoutes {
   static constexpr std::chrono::milliseconds kCommandTimeout{2000};
 
   DeviceRoutes(DeviceReader& device, SessionStore& store);
+  // For the built-in simulator: its frame rate now. identify's one rate byte cannot say a
+  // `sim:rate=` the chip lacks (500 Hz), so device_json takes the rate from here and flags it.
+  void set_simulator_rate(std::function<double()> rate_hz) {
+    simulator_rate_hz_ = std::move(rate_hz);
+  }
 
   web::Reply device();                               // GET /device: identify, live
   web::Reply configure(const nlohmann::json& body);  // POST /device/config
@@ -47,6 +53,7 @@ class DeviceRoutes {
 
   DeviceReader& device_;
   SessionStore& store_;
+  std::function<double()> simulator_rate_hz_;         // empty unless the device is the simulator
   mutable std::mutex mutex_;                          // guards self_tests_
   std::map<std::string, nlohmann::json> self_tests_;  // session id -> array of results
 };

@@ -237,6 +237,7 @@ int run(const Options& options, const std::vector<std::string>& args) {
   LiveFit live_fit(store, device);  // declared before the service, so it outlives it
   DaemonService service(store, device, token.has_value());
   DeviceRoutes device_routes(device, store);
+  if (sim) device_routes.set_simulator_rate([&sim] { return sim->rate_hz(); });
   service.set_device_routes(&device_routes);
   service.set_acceptance(options.acceptance);
   service.set_live_fit(&live_fit);

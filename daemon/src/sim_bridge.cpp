@@ -63,6 +63,7 @@ void SimBridge::stop() {
 
 void SimBridge::set_period() {
   const double rate_hz = simulator_.options().rate_hz;
+  rate_hz_ = rate_hz;
   period_ = rate_hz > 0 ? std::chrono::nanoseconds(std::llround(1e9 / rate_hz))
                         : std::chrono::nanoseconds(0);
 }

@@ -5,6 +5,7 @@
 // the same byte stream, as a real bridge sends them).
 #pragma once
 
+#include <atomic>
 #include <chrono>
 #include <cstdint>
 #include <optional>
@@ -27,6 +28,9 @@ class SimBridge {
   SimBridge& operator=(const SimBridge&) = delete;
 
   const std::string& slave_path() const { return slave_path_; }
+  // The rate the frames are paced at now (0 = as fast as the pty takes them), which may be one
+  // the chip lacks; any thread may ask.
+  double rate_hz() const { return rate_hz_.load(); }
   void start();
   void stop();
 
@@ -41,6 +45,7 @@ class SimBridge {
   sim::BridgeSimulator simulator_;
   std::optional<std::uint64_t> count_;  // frames to emit, nullopt = forever
   std::chrono::nanoseconds period_;     // 0 = as fast as the pty takes them
+  std::atomic<double> rate_hz_{0};      // what period_ was set from, for rate_hz()
   std::chrono::steady_clock::time_point next_frame_at_;
   std::chrono::steady_clock::time_point last_write_at_{};
   std::vector<std::uint8_t> pending_;  // bytes generated but not yet taken by the pty

@@ -230,7 +230,8 @@ const std::vector<cli::Option<SimSettings>>& sim_option_table() {
          s.gain_code = static_cast<std::uint8_t>(code);
        }},
       {{"rate", "HZ", chip_defaults_text([](const ChipDefaults& d) { return d.rate_hz; }),
-        "frames per second, 0 = as fast as possible (a rate the chip lacks only paces a test)"},
+        "frames per second, 0 = as fast as possible (a rate the chip lacks only paces a test; "
+        "magcald's /device flags it as simulated_rate)"},
        [](S& s, V v) { s.rate_hz = number(v); }},
       {{"count", "N", "until interrupted", "frames to emit"},
        [](S& s, V v) { s.options.count = whole_number(v); }},

@@ -50,6 +50,7 @@ TEST(DeviceApi, TheSimulatorIdentifiesAndChangesRateBetweenSessions) {
   EXPECT_EQ(device["chip"], "hmc5883l");
   EXPECT_EQ(device["chip_id"], "483433");  // "H43"
   EXPECT_EQ(device["rate_hz"], 75);
+  EXPECT_FALSE(device.contains("simulated_rate")) << device.dump();  // a rate the chip has
   EXPECT_EQ(device["range"], 1);
   EXPECT_EQ(device["range_ga"], 1.3);
   EXPECT_EQ(device["lsb_per_gauss"], 1090);
@@ -172,6 +173,28 @@ TEST(DeviceApi, ASimulatedQmc5883lReportsOneChipAndARateItSupports) {
       range_listed |= range["range"] == device["range"];
     EXPECT_TRUE(range_listed) << device.dump();
   }
+}
+
+// Tests pace the simulator at rates no chip has (sim:rate=500). /device says so, with the rate
+// the frames really come at, beside the chip's own `supported`; once set to a chip rate, the
+// flag is gone.
+TEST(DeviceApi, ASimulatorRateTheChipLacksIsFlaggedAsSimulatedBesideTheChipsRates) {
+  auto daemon = start_daemon({"--device", "sim:rate=500"});
+  ASSERT_TRUE(wait_until([&] { return bridge_known(*daemon); }, 20s));
+  auto reply = daemon->get("/device");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  json device = reply.json();
+  EXPECT_EQ(device["rate_hz"], 500) << device.dump();
+  EXPECT_EQ(device["simulated_rate"], true) << device.dump();
+  EXPECT_EQ(device["supported"]["rates_hz"], json::parse("[15, 30, 75, 160]"));
+  EXPECT_EQ(daemon->status()["device"]["bridge"]["simulated_rate"], true);  // the same view
+
+  ASSERT_EQ(daemon->post("/device/config", R"({"rate_hz": 160})").status, 200);
+  reply = daemon->get("/device");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  device = reply.json();
+  EXPECT_EQ(device["rate_hz"], 160) << device.dump();
+  EXPECT_FALSE(device.contains("simulated_rate")) << device.dump();
 }
 
 // A sketch printing ascii lines (the simulator in format ascii, magcald detecting it): the
