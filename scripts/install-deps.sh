@@ -7,7 +7,7 @@ packages=(
   libboost-dev libboost-system-dev libeigen3-dev nlohmann-json3-dev libcpp-httplib-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   clang clang-format libclang-rt-14-dev
-  socat curl procps python3
+  socat curl procps python3 jq
   gcc-avr avr-libc binutils-avr arduino-core-avr libsimavr-dev libelf-dev
   zlib1g-dev
   debootstrap debhelper help2man ccache

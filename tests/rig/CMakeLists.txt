@@ -14,6 +14,7 @@ target_link_libraries(rig_e2e_test PRIVATE magcal_test_support magcal_sim magcal
 target_compile_definitions(rig_e2e_test PRIVATE
   MAGCAL_PATH="$<TARGET_FILE:magcal>"
   MAGCAL_SIM_PATH="$<TARGET_FILE:magcal-sim>"
+  MAGCAL_DAEMON_README="${PROJECT_SOURCE_DIR}/daemon/README.md"
   MAGCAL_TESTDATA_DIR="${PROJECT_SOURCE_DIR}/testdata")
 add_dependencies(rig_e2e_test magcal magcal-sim)
 gtest_discover_tests(rig_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 180)

@@ -12,9 +12,15 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+#include <httplib.h>
 
 #include "daemon_harness.hpp"
 #include "process_run.hpp"
@@ -344,6 +350,107 @@ TEST_F(Rig, TheHookRunsOncePerResultWithAFileOfThatResultRemovedAfterTheRun) {
   EXPECT_TRUE(wait_until([&] { return !fs::exists(dir / "2.json"); }, 30s));
   EXPECT_FALSE(fs::exists(dir / "1.json"));
   EXPECT_EQ(metric_value(daemon, "magcal_result_hook_failures_total"), 0u);
+}
+
+namespace {
+// daemon/README.md's hook example: the ```sh block that starts with "#!/bin/sh" followed by the
+// comment showing its call.
+std::string readme_hook_script() {
+  const std::string readme = read_text(MAGCAL_DAEMON_README);
+  const std::string start = "```sh\n#!/bin/sh\n# /usr/local/bin/push-result ";
+  const auto at = readme.find(start);
+  if (at == std::string::npos) return {};
+  const auto body = at + std::string("```sh\n").size();
+  const auto end = readme.find("\n```", body);
+  return end == std::string::npos ? std::string() : readme.substr(body, end + 1 - body);
+}
+
+// The arguments the script's comment calls it with, between the program and the file.
+std::vector<std::string> documented_hook_args(const std::string& script) {
+  const auto line_start = script.find("# /");
+  std::istringstream line(
+      script.substr(line_start + 2, script.find('\n', line_start) - line_start - 2));
+  std::vector<std::string> words;
+  for (std::string word; line >> word;) words.push_back(word);
+  if (words.size() < 2) return {};
+  return {words.begin() + 1, words.end() - 1};
+}
+}  // namespace
+
+TEST_F(Rig, TheReadmeHookDeliversTheResultToAnHttpReceiverAndAFailingReceiverIsCounted) {
+  std::string script = readme_hook_script();
+  ASSERT_FALSE(script.empty()) << "no hook example in " << MAGCAL_DAEMON_README;
+  const std::vector<std::string> args = documented_hook_args(script);
+  ASSERT_FALSE(args.empty()) << script;
+  // The receiver: the test's own HTTP server, answering 200 or, once told to, 503.
+  httplib::Server receiver;
+  std::mutex mutex;
+  std::vector<std::string> bodies;
+  std::atomic<int> reply_status{200};
+  receiver.Post("/magcal", [&](const httplib::Request& request, httplib::Response& response) {
+    const std::lock_guard<std::mutex> lock(mutex);
+    bodies.push_back(request.body);
+    response.status = reply_status;
+  });
+  const int port = receiver.bind_to_any_port("127.0.0.1");
+  ASSERT_GT(port, 0);
+  std::thread serving([&] { receiver.listen_after_bind(); });
+  struct StopAndJoin {
+    httplib::Server& server;
+    std::thread& thread;
+    ~StopAndJoin() {
+      server.stop();
+      thread.join();
+    }
+  } stop_and_join{receiver, serving};
+  const std::string mes = "https://mes.example/magcal";
+  const auto url_at = script.find(mes);
+  ASSERT_NE(url_at, std::string::npos) << script;
+  script.replace(url_at, mes.size(), "http://127.0.0.1:" + std::to_string(port) + "/magcal");
+  const fs::path hook = dir_.path() / "push-result";
+  write_text(hook, script);
+  fs::permissions(hook, fs::perms::owner_all);
+  std::string command = hook.string();
+  for (const auto& arg : args) command += " " + arg;
+
+  DaemonConfig c;
+  c.args = {"--device",        "sim:rate=500,seed=36", "--config",
+            config().string(), "--on-result",          command};
+  DaemonProcess daemon(c);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  const auto started = daemon.post("/start", R"({"max_samples": 1500, "label": "unit 7"})");
+  ASSERT_EQ(started.status, 201) << started.body;
+  ASSERT_TRUE(wait_until([&] { return daemon.status().value("state", "") == "stopped"; }, 90s));
+  const auto fitted = daemon.post("/fit");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  // The run has ended once the daemon logs that the hook took the file.
+  const std::string took = " took " + (daemon.state_dir() / "on-result" / "1.json").string();
+  ASSERT_TRUE(wait_until([&] { return daemon.log_text().find(took) != std::string::npos; }, 30s))
+      << daemon.log_text();
+  {
+    const std::lock_guard<std::mutex> lock(mutex);
+    ASSERT_EQ(bodies.size(), 1u) << daemon.log_text();
+    const json pushed = json::parse(bodies[0], nullptr, false);
+    ASSERT_FALSE(pushed.is_discarded()) << "the hook posted '" << bodies[0] << "'";
+    EXPECT_EQ(pushed["station"], "3");  // the value of the documented --station=3
+    EXPECT_EQ(pushed["kind"], "fit");
+    EXPECT_EQ(pushed["result_seq"], 1);
+    EXPECT_EQ(pushed["session_id"], started.json()["id"]);
+    EXPECT_EQ(pushed["label"], "unit 7");
+    EXPECT_EQ(pushed["pass"], fitted.json()["acceptance"]["pass"]);
+    EXPECT_TRUE(pushed["pass"].is_boolean()) << pushed.dump();
+  }
+  EXPECT_EQ(metric_value(daemon, "magcal_result_hook_failures_total"), 0u) << daemon.log_text();
+
+  // An MES that refuses the result fails the run, so the fleet's alert sees it.
+  reply_status = 503;
+  ASSERT_EQ(daemon.post("/fit").status, 200);
+  EXPECT_TRUE(wait_until(
+      [&] { return metric_value(daemon, "magcal_result_hook_failures_total") == 1; }, 30s))
+      << daemon.log_text();
+  const std::lock_guard<std::mutex> lock(mutex);
+  EXPECT_EQ(bodies.size(), 2u);
 }
 
 TEST_F(Rig, ARunFileLeftByAStoppedDaemonIsRemovedAtStartAndTheCutRunNamed) {
