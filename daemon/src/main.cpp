@@ -230,7 +230,8 @@ int run(const Options& options, const std::vector<std::string>& args) {
   device.start();
   if (sim) sim->start();
 
-  clear_stale_hook_runs(options.state_dir);
+  clear_stale_hook_runs(options.state_dir,
+                        [&store](std::uint64_t seq) { return store.result_stored(seq); });
   std::optional<ResultHook> hook;  // declared before the service, so it outlives it
   if (!options.on_result.empty())
     hook.emplace(options.on_result, options.on_result_timeout, options.state_dir);

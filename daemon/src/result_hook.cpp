@@ -5,9 +5,12 @@
 #include <sys/wait.h>
 
 #include <cerrno>
+#include <charconv>
 #include <cstring>
+#include <optional>
 #include <sstream>
 #include <stdexcept>
+#include <string_view>
 
 #include "log.hpp"
 #include "storage.hpp"
@@ -24,11 +27,26 @@ constexpr std::size_t kMaxQueued = 64;
 // The run files' directory in the state dir (removed files only; nothing reads it at load).
 constexpr const char* kRunDirectory = "on-result";
 
+// The result_seq a run file is named for ("17.json" -> 17), or nullopt for any other name.
+std::optional<std::uint64_t> run_file_seq(const std::string& name) {
+  constexpr std::string_view kSuffix = ".json";
+  if (name.size() <= kSuffix.size() ||
+      name.compare(name.size() - kSuffix.size(), kSuffix.size(), kSuffix) != 0)
+    return std::nullopt;
+  std::uint64_t seq = 0;
+  const char* end = name.data() + name.size() - kSuffix.size();
+  const auto [stop, error] = std::from_chars(name.data(), end, seq);
+  if (error != std::errc() || stop != end) return std::nullopt;
+  return seq;
+}
+
 }  // namespace
 
-// A run file left by a daemon that stopped mid-run (kill -9, power loss) belongs to no run: its
-// result stays in the session and in /results, so the file is removed and the cut run named.
-void clear_stale_hook_runs(const std::filesystem::path& state_dir) {
+// A run file left by a daemon that stopped mid-run (kill -9, power loss) belongs to no run, so
+// it is removed; the notice says whether its result is still stored, since the file may be one
+// nobody's run wrote or its result may since have been replaced by a newer one.
+void clear_stale_hook_runs(const std::filesystem::path& state_dir,
+                           const std::function<bool(std::uint64_t)>& result_stored) {
   const std::filesystem::path dir = state_dir / kRunDirectory;
   std::error_code error;
   if (!std::filesystem::is_directory(std::filesystem::symlink_status(dir, error))) return;
@@ -38,8 +56,19 @@ void clear_stale_hook_runs(const std::filesystem::path& state_dir) {
     std::error_code entry_error;
     if (!it->is_regular_file(entry_error) || it->is_symlink(entry_error)) continue;
     if (!std::filesystem::remove(it->path(), entry_error)) continue;
-    log::notice("on_result: the hook's run for " + it->path().filename().string() +
-                " was cut by a stop of magcald; the result stays in /results");
+    const std::string name = it->path().filename().string();
+    const auto seq = run_file_seq(name);
+    if (!seq) {
+      log::notice("on_result: removed " + name + " from " + dir.string() +
+                  ": it names no result (a run file is <result_seq>.json)");
+    } else if (result_stored(*seq)) {
+      log::notice("on_result: the hook's run for " + name +
+                  " was cut by a stop of magcald; result " + std::to_string(*seq) +
+                  " stays in /results");
+    } else {
+      log::notice("on_result: removed " + name + ": no result " + std::to_string(*seq) +
+                  " is stored (none was made, or a newer one of its session replaced it)");
+    }
   }
 }
 

@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <deque>
 #include <filesystem>
+#include <functional>
 #include <mutex>
 #include <string>
 #include <thread>
@@ -28,7 +29,10 @@ struct ResultHookFigures {
 };
 
 // Removes the run files a daemon stopped mid-run left in the state dir (at start, hook or not).
-void clear_stale_hook_runs(const std::filesystem::path& state_dir);
+// `result_stored(seq)` says whether result `seq` is still served by /results, so the notice can
+// say so truthfully (a file may be planted, or its result replaced by a newer fit).
+void clear_stale_hook_runs(const std::filesystem::path& state_dir,
+                           const std::function<bool(std::uint64_t)>& result_stored);
 
 class ResultHook {
  public:

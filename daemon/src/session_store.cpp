@@ -413,6 +413,13 @@ std::vector<SessionStore::ResultEntry> SessionStore::results_since(
   return entries;
 }
 
+bool SessionStore::result_stored(std::uint64_t seq) {
+  std::lock_guard lock(mutex_);
+  return std::any_of(sessions_.begin(), sessions_.end(), [&](const auto& s) {
+    return (s->result && s->result_seq == seq) || (s->verification && s->verification_seq == seq);
+  });
+}
+
 std::uint64_t SessionStore::store_result(const std::string& session_id, const json& result,
                                          const std::string& verdict) {
   std::uint64_t seq = 0;

@@ -129,6 +129,8 @@ class SessionStore {
   std::vector<ResultEntry> results_since(std::uint64_t since_seq,
                                          const std::optional<std::string>& since_time,
                                          std::size_t limit, std::uint64_t& latest_seq);
+  // True when a session's latest fit or verification has this result_seq (/results serves it).
+  bool result_stored(std::uint64_t seq);
   // Stores a fit of `session_id`'s samples; returns its result_seq (0 if the session is gone).
   std::uint64_t store_result(const std::string& session_id, const nlohmann::json& result,
                              const std::string& verdict);

@@ -469,7 +469,28 @@ TEST_F(Rig, ARunFileLeftByAStoppedDaemonIsRemovedAtStartAndTheCutRunNamed) {
   ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
   EXPECT_FALSE(fs::exists(state / "on-result" / "7.json"));
   EXPECT_TRUE(fs::is_directory(state / "on-result" / "not-a-run"));
-  EXPECT_NE(daemon.log_text().find("the hook's run for 7.json was cut"), std::string::npos)
+  // No result 7 was ever stored here, so the notice must not say it stays in /results.
+  EXPECT_NE(daemon.log_text().find("removed 7.json: no result 7 is stored"), std::string::npos)
+      << daemon.log_text();
+  EXPECT_EQ(daemon.log_text().find("stays in /results"), std::string::npos) << daemon.log_text();
+  // A run file of a result that is stored is a cut run, and its result is named as kept.
+  collect(daemon, 1500);
+  ASSERT_EQ(daemon.post("/fit").status, 200);
+  ASSERT_TRUE(
+      wait_until([&] { return daemon.log_text().find(" took ") != std::string::npos; }, 30s))
+      << daemon.log_text();
+  daemon.send_signal(SIGTERM);
+  ASSERT_TRUE(daemon.wait_exit(30s).has_value());
+  write_text(state / "on-result" / "1.json", "{\"kind\": \"fit\", \"result_seq\": 1}\n");
+  write_text(state / "on-result" / "notes.json", "{}\n");
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  EXPECT_FALSE(fs::exists(state / "on-result" / "1.json"));
+  EXPECT_NE(daemon.log_text().find("the hook's run for 1.json was cut by a stop of magcald; "
+                                   "result 1 stays in /results"),
+            std::string::npos)
+      << daemon.log_text();
+  EXPECT_NE(daemon.log_text().find("removed notes.json from "), std::string::npos)
       << daemon.log_text();
   daemon.send_signal(SIGTERM);
   ASSERT_TRUE(daemon.wait_exit(30s).has_value());
