@@ -227,6 +227,11 @@ void apply_config_file(const std::string& path, Options& options) {
     }
     apply(options, key, value, where);
   }
+  try {
+    report::check_acceptance_limits(options.acceptance);
+  } catch (const report::AcceptanceError& error) {
+    throw OptionsError(path + ": " + error.what());
+  }
 }
 
 Options parse_options(const std::vector<std::string>& args) {

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <limits>
 #include <sstream>
 
 #include "magcal/units.hpp"
@@ -95,14 +96,22 @@ constexpr const char* kCalibrated = "calibrated";  // of the target field (1 unl
 constexpr const char* kFraction = "fraction";      // 0..1
 constexpr const char* kMicrotesla = "uT";          // converted from the result's unit
 
+// The largest limit a value can meet: a coverage fraction is at most 1, so coverage_min above 1
+// fails every unit; the other values have no upper bound.
+constexpr double kUnbounded = std::numeric_limits<double>::infinity();
+
 // One row per check: its name (the key in every input and the name in the output), the limit it
-// reads, the unit of both, and how the result's value is found and compared.
+// reads, the unit of both, how the result's value is found and compared, the largest limit that
+// any value can pass, and, for a lower limit, the upper limit of the same value it must not
+// exceed (a unit could pass neither).
 struct NumericCheck {
   const char* name;
   std::optional<double> AcceptanceLimits::*limit;
   const char* unit;
   Compare compare;
   Reading (*read)(const json& result);
+  double highest = kUnbounded;
+  std::optional<double> AcceptanceLimits::*upper = nullptr;
 };
 
 const NumericCheck kAcceptanceChecks[] = {
@@ -115,7 +124,8 @@ const NumericCheck kAcceptanceChecks[] = {
     {"radius_min", &AcceptanceLimits::radius_min, kCalibrated, Compare::at_least,
      [](const json& r) {
        return number_at(r, {"verification", "radius"});
-     }},
+     },
+     kUnbounded, &AcceptanceLimits::radius_max},
     {"radius_max", &AcceptanceLimits::radius_max, kCalibrated, Compare::at_most,
      [](const json& r) {
        return number_at(r, {"verification", "radius"});
@@ -123,10 +133,12 @@ const NumericCheck kAcceptanceChecks[] = {
     {"coverage_min", &AcceptanceLimits::coverage_min, kFraction, Compare::at_least,
      [](const json& r) {
        return number_at(r, {"coverage", "fraction"});
-     }},
+     },
+     1.0},
     {"b_stddev_max", &AcceptanceLimits::b_stddev_max, kMicrotesla, Compare::at_most,
      largest_b_stddev_ut},
-    {"field_ut_min", &AcceptanceLimits::field_ut_min, kMicrotesla, Compare::at_least, field_ut},
+    {"field_ut_min", &AcceptanceLimits::field_ut_min, kMicrotesla, Compare::at_least, field_ut,
+     kUnbounded, &AcceptanceLimits::field_ut_max},
     {"field_ut_max", &AcceptanceLimits::field_ut_max, kMicrotesla, Compare::at_most, field_ut},
 };
 // The one non-numeric check, listed after the table.
@@ -145,13 +157,47 @@ std::string known_keys() {
   return out;
 }
 
-double parse_limit(const std::string& key, const std::string& text) {
+// "a number >= 0" or "a number from 0 to 1": what the check's limit may be.
+std::string range_text(const NumericCheck& check) {
+  if (check.highest == kUnbounded) return "a number >= 0";
+  std::ostringstream out;
+  out << "a number from 0 to " << check.highest;
+  return out.str();
+}
+
+std::string number_text(double value) {
+  std::ostringstream out;
+  out << value;
+  return out.str();
+}
+
+// The one range check of a limit, whichever input it came from.
+double checked_limit(const NumericCheck& check, double value, const std::string& text) {
+  if (!std::isfinite(value) || value < 0)
+    throw AcceptanceError(std::string("acceptance ") + check.name + ": '" + text + "' is not " +
+                          range_text(check));
+  if (value > check.highest)
+    throw AcceptanceError(std::string("acceptance ") + check.name + ": " + text + " is not " +
+                          range_text(check) + ", so no unit could pass it");
+  return value;
+}
+
+double parse_limit(const NumericCheck& check, const std::string& text) {
   double value = 0;
   const char* last = text.data() + text.size();
   const auto [ptr, ec] = std::from_chars(text.data(), last, value);
-  if (text.empty() || ec != std::errc() || ptr != last || !std::isfinite(value) || value < 0)
-    throw AcceptanceError("acceptance " + key + ": '" + text + "' is not a number >= 0");
-  return value;
+  if (text.empty() || ec != std::errc() || ptr != last)
+    throw AcceptanceError(std::string("acceptance ") + check.name + ": '" + text + "' is not " +
+                          range_text(check));
+  return checked_limit(check, value, text);
+}
+
+// A list of `key=value` items or lines: a key given twice is refused, as in magcald's config,
+// since which value was meant cannot be known.
+void refuse_repeat(std::vector<std::string>& seen, const std::string& key) {
+  if (std::find(seen.begin(), seen.end(), key) != seen.end())
+    throw AcceptanceError("acceptance " + key + " is set twice");
+  seen.push_back(key);
 }
 
 std::vector<std::string> checked_verdicts(const std::vector<std::string>& names) {
@@ -211,7 +257,22 @@ void set_acceptance_limit(AcceptanceLimits& limits, const std::string& key,
   const NumericCheck* check = find_check(key);
   if (check == nullptr)
     throw AcceptanceError("unknown acceptance key '" + key + "' (known: " + known_keys() + ")");
-  limits.*check->limit = parse_limit(key, value);
+  limits.*check->limit = parse_limit(*check, value);
+}
+
+void check_acceptance_limits(const AcceptanceLimits& limits) {
+  for (const NumericCheck& check : kAcceptanceChecks) {
+    if (check.upper == nullptr) continue;
+    const std::optional<double>& lower = limits.*check.limit;
+    const std::optional<double>& upper = limits.*check.upper;
+    if (!lower || !upper || *lower <= *upper) continue;
+    const NumericCheck* upper_check = nullptr;
+    for (const NumericCheck& other : kAcceptanceChecks)
+      if (other.limit == check.upper) upper_check = &other;
+    throw AcceptanceError(std::string("acceptance ") + check.name + " " + number_text(*lower) +
+                          " is above " + upper_check->name + " " + number_text(*upper) +
+                          ", so no unit could pass both");
+  }
 }
 
 AcceptanceLimits merge_acceptance_json(AcceptanceLimits base, const json& object) {
@@ -240,25 +301,29 @@ AcceptanceLimits merge_acceptance_json(AcceptanceLimits base, const json& object
       throw AcceptanceError("unknown acceptance key '" + key + "' (known: " + known_keys() + ")");
     if (value.is_null()) {
       (base.*check->limit).reset();
-    } else if (value.is_number() && std::isfinite(value.get<double>()) &&
-               value.get<double>() >= 0) {
-      base.*check->limit = value.get<double>();
+    } else if (value.is_number()) {
+      base.*check->limit = checked_limit(*check, value.get<double>(), value.dump());
     } else {
-      throw AcceptanceError("acceptance " + key + " must be a number >= 0 (or null)");
+      throw AcceptanceError("acceptance " + key + " must be " + range_text(*check) + " (or null)");
     }
   }
+  check_acceptance_limits(base);
   return base;
 }
 
 AcceptanceLimits parse_acceptance_list(const std::string& text) {
   AcceptanceLimits limits;
+  std::vector<std::string> seen;
   for (const std::string& item : split(text, ",")) {
     if (item.empty()) continue;
     const auto equals = item.find('=');
     if (equals == std::string::npos)
       throw AcceptanceError("acceptance: expected key=value, got '" + item + "'");
-    set_acceptance_limit(limits, trim(item.substr(0, equals)), trim(item.substr(equals + 1)));
+    const std::string key = trim(item.substr(0, equals));
+    refuse_repeat(seen, key);
+    set_acceptance_limit(limits, key, trim(item.substr(equals + 1)));
   }
+  check_acceptance_limits(limits);
   return limits;
 }
 
@@ -268,6 +333,7 @@ AcceptanceLimits parse_acceptance_text(const std::string& text) {
   const bool has_sections = text.find('[') != std::string::npos;
   bool in_acceptance = !has_sections;
   std::string line;
+  std::vector<std::string> seen;
   for (int number = 1; std::getline(in, line); ++number) {
     const auto hash = line.find('#');
     const std::string content = trim(hash == std::string::npos ? line : line.substr(0, hash));
@@ -281,12 +347,14 @@ AcceptanceLimits parse_acceptance_text(const std::string& text) {
     try {
       if (equals == std::string::npos)
         throw AcceptanceError("expected 'key = value', got '" + content + "'");
-      set_acceptance_limit(limits, trim(content.substr(0, equals)),
-                           trim(content.substr(equals + 1)));
+      const std::string key = trim(content.substr(0, equals));
+      refuse_repeat(seen, key);
+      set_acceptance_limit(limits, key, trim(content.substr(equals + 1)));
     } catch (const AcceptanceError& error) {
       throw AcceptanceError("line " + std::to_string(number) + ": " + error.what());
     }
   }
+  check_acceptance_limits(limits);
   return limits;
 }
 

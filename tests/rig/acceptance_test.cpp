@@ -186,6 +186,61 @@ TEST(Acceptance, BadKeysAndValuesAreErrorsThatNameThem) {
             std::string::npos);
 }
 
+TEST(Acceptance, LimitsNoUnitCouldPassAndKeysGivenTwiceAreRefusedByEveryParser) {
+  auto message = [](auto&& call) {
+    try {
+      call();
+    } catch (const AcceptanceError& error) {
+      return std::string(error.what());
+    }
+    return std::string("(no error)");
+  };
+  using magcal::report::merge_acceptance_json;
+  using magcal::report::parse_acceptance_list;
+  using magcal::report::parse_acceptance_text;
+  // A coverage fraction is at most 1: coverage_min above it fails every unit.
+  EXPECT_NE(message([&] {
+              parse_acceptance_list("coverage_min=5");
+            }).find("coverage_min: 5 is not a number from 0 to 1"),
+            std::string::npos);
+  EXPECT_NE(message([&] {
+              parse_acceptance_text("[acceptance]\ncoverage_min = 2\n");
+            }).find("line 2: acceptance coverage_min: 2 is not a number from 0 to 1"),
+            std::string::npos);
+  EXPECT_NE(message([&] {
+              merge_acceptance_json({}, json{{"coverage_min", 5}});
+            }).find("coverage_min: 5 is not a number from 0 to 1"),
+            std::string::npos);
+  EXPECT_EQ(parse_acceptance_list("coverage_min=1").coverage_min, 1.0);  // every section seen
+  // A lower limit above its upper one, in one input or merged over the config's.
+  const std::string crossed = "acceptance radius_min 1.1 is above radius_max 0.9";
+  EXPECT_NE(message([&] { parse_acceptance_list("radius_min=1.1,radius_max=0.9"); }).find(crossed),
+            std::string::npos);
+  EXPECT_NE(message([&] {
+              parse_acceptance_text("[acceptance]\nradius_max = 0.9\nradius_min = 1.1\n");
+            }).find(crossed),
+            std::string::npos);
+  const AcceptanceLimits config = parse_acceptance_list("radius_max=0.9");
+  EXPECT_NE(message([&] {
+              merge_acceptance_json(config, json{{"radius_min", 1.1}});
+            }).find(crossed),
+            std::string::npos);
+  EXPECT_NE(message([&] {
+              parse_acceptance_list("field_ut_min=60,field_ut_max=30");
+            }).find("field_ut_min 60 is above field_ut_max 30"),
+            std::string::npos);
+  EXPECT_EQ(parse_acceptance_list("radius_min=1,radius_max=1").radius_min, 1.0);  // equal is fine
+  // Which of two values was meant cannot be known.
+  EXPECT_NE(message([&] {
+              parse_acceptance_list("coverage_min=0.5,coverage_min=0.9");
+            }).find("acceptance coverage_min is set twice"),
+            std::string::npos);
+  EXPECT_NE(message([&] {
+              parse_acceptance_text("coverage_min = 0.5\ncenter_max = 1\ncoverage_min = 0.9\n");
+            }).find("line 3: acceptance coverage_min is set twice"),
+            std::string::npos);
+}
+
 TEST(Acceptance, TextReadsOnlyTheAcceptanceSectionOfADaemonConfig) {
   const AcceptanceLimits limits = magcal::report::parse_acceptance_text(
       "device = /dev/ttyUSB0\n# comment\n[acceptance]\ncoverage_min = 0.8  # rig 3\n"

@@ -181,6 +181,61 @@ TEST_F(Rig, MagcalFitAcceptExitsZeroOnPassThreeOnFailTwoOnABadLimit) {
   EXPECT_EQ(missing.exit_code, 2);
 }
 
+TEST_F(Rig, LimitsNoUnitCouldPassAndRepeatedKeysAreRefusedByMagcalMagcaldAndPostFit) {
+  const std::string capture = std::string(MAGCAL_TESTDATA_DIR) + "/bazhin-ellipsoid/mag_out.txt";
+  // magcal fit --accept, as a list and as a file: exit 2 with the reason, no fit judged.
+  const auto impossible =
+      run({MAGCAL_PATH, "fit", "--accept", "coverage_min=5", capture}, dir_.path());
+  EXPECT_EQ(impossible.exit_code, 2) << impossible.err;
+  EXPECT_NE(impossible.err.find("coverage_min: 5 is not a number from 0 to 1"), std::string::npos)
+      << impossible.err;
+  const auto twice = run(
+      {MAGCAL_PATH, "fit", "--accept", "coverage_min=0.5,coverage_min=0.9", capture}, dir_.path());
+  EXPECT_EQ(twice.exit_code, 2) << twice.err;
+  EXPECT_NE(twice.err.find("coverage_min is set twice"), std::string::npos) << twice.err;
+  const fs::path file = dir_.path() / "limits.conf";
+  write_text(file, "coverage_min = 0.5\ncoverage_min = 0.9\n");
+  const auto twice_in_file =
+      run({MAGCAL_PATH, "fit", "--accept", file.string(), capture}, dir_.path());
+  EXPECT_EQ(twice_in_file.exit_code, 2) << twice_in_file.err;
+  EXPECT_NE(twice_in_file.err.find("line 2: acceptance coverage_min is set twice"),
+            std::string::npos)
+      << twice_in_file.err;
+
+  // magcald's [acceptance]: start-up stops with exit 2 and the file named.
+  const fs::path conf = dir_.path() / "bad.conf";
+  for (const auto& [section, reason] :
+       {std::pair<std::string, std::string>{"coverage_min = 2\n",
+                                            "coverage_min: 2 is not a number from 0 to 1"},
+        {"radius_min = 1.1\nradius_max = 0.9\n",
+         ": acceptance radius_min 1.1 is above radius_max 0.9"}}) {
+    write_text(conf, "[acceptance]\n" + section);
+    DaemonConfig c;
+    c.args = {"--device", "sim", "--config", conf.string()};
+    DaemonProcess refused(c);
+    refused.start();
+    const auto status = refused.wait_exit(30s);
+    ASSERT_TRUE(status.has_value()) << section;
+    EXPECT_EQ(WEXITSTATUS(*status), 2) << refused.log_text();
+    EXPECT_NE(refused.log_text().find(conf.string()), std::string::npos) << refused.log_text();
+    EXPECT_NE(refused.log_text().find(reason), std::string::npos) << refused.log_text();
+  }
+
+  // POST /fit: 400 naming the limit, and nothing is fitted or stored.
+  auto daemon = rig_daemon("sim:rate=500,seed=8", config());
+  collect(*daemon, 1000);
+  const auto bad = daemon->post("/fit", R"({"acceptance": {"coverage_min": 5}})");
+  EXPECT_EQ(bad.status, 400) << bad.body;
+  EXPECT_NE(bad.body.find("coverage_min: 5 is not a number from 0 to 1"), std::string::npos)
+      << bad.body;
+  const auto crossed =
+      daemon->post("/fit", R"({"acceptance": {"radius_min": 1.1, "radius_max": 0.9}})");
+  EXPECT_EQ(crossed.status, 400) << crossed.body;
+  EXPECT_NE(crossed.body.find("radius_min 1.1 is above radius_max 0.9"), std::string::npos)
+      << crossed.body;
+  EXPECT_EQ(daemon->get("/result").status, 404);
+}
+
 TEST_F(Rig, MagcalVerifyAppliesAStoredCalibrationToASecondRotation) {
   // Two rotations of one simulated unit, and a third of another (hard iron 12.3 uT off on x).
   const fs::path first = dir_.path() / "first.txt", second = dir_.path() / "second.txt",

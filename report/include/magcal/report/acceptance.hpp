@@ -36,20 +36,30 @@ class AcceptanceError : public std::invalid_argument {
   using std::invalid_argument::invalid_argument;
 };
 
-// Sets one limit from text ("0.02"; verdicts "good|marginal" or "good,marginal").
+// Sets one limit from text ("0.02"; verdicts "good|marginal" or "good,marginal"). A limit no
+// value could pass (coverage_min above 1) is refused; check_acceptance_limits checks the pairs
+// once every limit is set.
 void set_acceptance_limit(AcceptanceLimits& limits, const std::string& key,
                           const std::string& value);
 
+// Refuses a lower limit above its upper one (radius_min above radius_max, field_ut_min above
+// field_ut_max): no unit could pass both. The parsers below call it; a caller that sets limits
+// one by one calls it after the last. Throws AcceptanceError naming both.
+void check_acceptance_limits(const AcceptanceLimits& limits);
+
 // Overrides `base` with the keys of a JSON object ({"coverage_min": 0.9, "verdicts": ["good"]});
-// a null value clears that limit. Throws AcceptanceError for an unknown key or a bad value.
+// a null value clears that limit. Throws AcceptanceError for an unknown key, a bad value or
+// limits no unit could pass (the merged ones: a request's radius_min above the config's
+// radius_max too).
 AcceptanceLimits merge_acceptance_json(AcceptanceLimits base, const nlohmann::json& object);
 
-// "k=v,k=v" (verdicts separated by '|' there). Throws AcceptanceError.
+// "k=v,k=v" (verdicts separated by '|' there). Throws AcceptanceError, also for a key given
+// twice.
 AcceptanceLimits parse_acceptance_list(const std::string& text);
 
 // `key = value` lines, '#' comments, blank lines; section headers are allowed and only the
 // [acceptance] section's keys are read when the text has any section (so a magcald config file
-// can be passed as it is). Throws AcceptanceError naming the line.
+// can be passed as it is). Throws AcceptanceError naming the line, also for a key set twice.
 AcceptanceLimits parse_acceptance_text(const std::string& text);
 
 // The limits as JSON, with the same names (for logs and the docs' example).
