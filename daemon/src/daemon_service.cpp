@@ -205,16 +205,20 @@ Reply DaemonService::fit(const json& body) {
 }
 
 void DaemonService::set_acceptance(report::AcceptanceLimits limits) {
+  const std::lock_guard lock(acceptance_mutex_);
   acceptance_ = std::move(limits);
 }
 
 std::optional<Reply> DaemonService::request_acceptance(const json& body,
                                                        report::AcceptanceLimits& limits) const {
-  limits = acceptance_;
+  {
+    const std::lock_guard lock(acceptance_mutex_);
+    limits = acceptance_;
+  }
   if (!body.is_object() || !body.contains("acceptance") || body["acceptance"].is_null())
     return std::nullopt;
   try {
-    limits = report::merge_acceptance_json(acceptance_, body["acceptance"]);
+    limits = report::merge_acceptance_json(limits, body["acceptance"]);
   } catch (const report::AcceptanceError& error) {
     return error_reply(400, "BAD_REQUEST", error.what());
   }
@@ -477,7 +481,7 @@ std::string DaemonService::metrics() {
          acceptance_passed_.load());
   metric("acceptance_failed_total", "counter", "Fits and verifications that failed their limits.",
          acceptance_failed_.load());
-  if (hook_ != nullptr) {
+  if (hook_ != nullptr && hook_->configured()) {
     const ResultHookFigures hook = hook_->figures();
     metric("result_hook_runs_total", "counter", "Runs of the on_result hook.", hook.runs);
     metric("result_hook_failures_total", "counter",

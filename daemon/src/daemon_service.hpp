@@ -6,6 +6,7 @@
 #include <atomic>
 #include <chrono>
 #include <cstdint>
+#include <mutex>
 #include <string>
 #include <variant>
 
@@ -55,10 +56,10 @@ class DaemonService final : public web::Service {
   // The bridge's command routes; call before the server starts. Without: 501 for them.
   void set_device_routes(DeviceRoutes* routes) { device_routes_ = routes; }
 
-  // The config's [acceptance] limits; call before the server starts (read by HTTP workers).
+  // The config's [acceptance] limits; at start and by a reload (the next request judges by them).
   void set_acceptance(report::AcceptanceLimits limits);
-  // The fleet hook handed each stored fit and verification; call before the server starts. The
-  // hook must outlive the service.
+  // The fleet hook handed each stored fit and verification (ResultHook::configured says whether
+  // one runs); call before the server starts. The hook must outlive the service.
   void set_result_hook(ResultHook* hook) { hook_ = hook; }
   // The live fit /status reports as "live_fit"; call before the server starts. Must outlive
   // the service.
@@ -97,7 +98,8 @@ class DaemonService final : public web::Service {
   const DeviceReader& device_;
   const bool auth_required_;
   const std::chrono::steady_clock::time_point started_;
-  report::AcceptanceLimits acceptance_;
+  mutable std::mutex acceptance_mutex_;
+  report::AcceptanceLimits acceptance_;  // under acceptance_mutex_
   ResultHook* hook_ = nullptr;
   LiveFit* live_fit_ = nullptr;
   // Judged fits and verifications since start-up, by outcome (/metrics).

@@ -128,11 +128,20 @@ std::optional<std::string> load_token(const std::string& path) {
   return file.token;
 }
 
-// SIGHUP: what can change without a restart is re-read from the same flags and config file —
-// the log level and the token. Anything else that changed is named, not silently ignored; a bad
-// file keeps everything as it was.
-void reload(const std::vector<std::string>& args, const Options& running,
-            std::optional<magcal::web::HttpServer>& server) {
+std::string joined(const std::vector<std::string>& names) {
+  std::string text;
+  for (const auto& name : names) text += (text.empty() ? "" : ", ") + name;
+  return text;
+}
+
+// SIGHUP: the same flags and config file are read again. The keys the option table marks as
+// applied on reload (the log level, the token, the hook, the [acceptance] limits) take effect
+// at once and are named; every other key that differs from what magcald started with is named in
+// one warning and keeps its running value. A bad file changes nothing. `last_read` is the
+// configuration the previous reload (or the start) applied.
+void reload(const std::vector<std::string>& args, const Options& started, Options& last_read,
+            std::optional<magcal::web::HttpServer>& server, DaemonService& service,
+            ResultHook& hook) {
   Options fresh;
   try {
     fresh = parse_options(args);
@@ -141,7 +150,7 @@ void reload(const std::vector<std::string>& args, const Options& running,
     return;
   }
   std::optional<std::string> token;
-  if (running.token_file) {
+  if (started.token_file) {
     if (!fresh.token_file) {
       log::error(
           "reload refused, nothing changed: the token file cannot be removed without a "
@@ -153,18 +162,26 @@ void reload(const std::vector<std::string>& args, const Options& running,
       log::error("reload refused, nothing changed: the old token stays in use");
       return;
     }
-  } else if (fresh.token_file) {
-    log::warning("reload: a token file takes a restart to take effect; serving without one");
   }
-  if (fresh.device != running.device || fresh.baud != running.baud ||
-      fresh.listen_host != running.listen_host || fresh.listen_port != running.listen_port ||
-      fresh.state_dir != running.state_dir) {
-    log::warning("reload: device, baud, listen and state-dir changes take a restart");
+  std::vector<std::string> restart = config_changes(started, fresh).restart;
+  if (!started.token_file && fresh.token_file) {
+    // Whether requests need a token is fixed at start: until a restart, none is required.
+    restart.emplace_back("token-file");
+    fresh.token_file.reset();  // so it is not named as applied
   }
+  const std::vector<std::string> applied = config_changes(last_read, fresh).applied;
+  if (!restart.empty())
+    log::warning("reload: " + joined(restart) +
+                 (restart.size() == 1 ? " changed and takes" : " changed and take") +
+                 " a restart; running with the values magcald started with");
   log::set_level(fresh.log_level);
   if (token && server) server->set_token(*token);
-  log::notice(std::string("reloaded: log level ") + to_string(fresh.log_level) +
-              (token ? ", token re-read" : ""));
+  service.set_acceptance(fresh.acceptance);
+  hook.reconfigure(fresh.on_result, fresh.on_result_timeout);
+  last_read = std::move(fresh);
+  log::notice(std::string("reloaded: log level ") + to_string(last_read.log_level) + "; " +
+              (applied.empty() ? "no other change" : "applied " + joined(applied)) +
+              (token ? "; token re-read" : ""));
 }
 
 int run(const Options& options, const std::vector<std::string>& args) {
@@ -232,16 +249,16 @@ int run(const Options& options, const std::vector<std::string>& args) {
 
   clear_stale_hook_runs(options.state_dir,
                         [&store](std::uint64_t seq) { return store.result_stored(seq); });
-  std::optional<ResultHook> hook;  // declared before the service, so it outlives it
-  if (!options.on_result.empty())
-    hook.emplace(options.on_result, options.on_result_timeout, options.state_dir);
+  // Declared before the service, so it outlives it; there without a hook too, since a reload
+  // may configure one.
+  ResultHook hook(options.on_result, options.on_result_timeout, options.state_dir);
   LiveFit live_fit(store, device);  // declared before the service, so it outlives it
   DaemonService service(store, device, token.has_value());
   DeviceRoutes device_routes(device, store);
   service.set_device_routes(&device_routes);
   service.set_acceptance(options.acceptance);
   service.set_live_fit(&live_fit);
-  if (hook) service.set_result_hook(&*hook);
+  service.set_result_hook(&hook);
   magcal::web::ServerOptions server_options;
   server_options.host = options.listen_host;
   server_options.port = options.listen_port;
@@ -301,6 +318,7 @@ int run(const Options& options, const std::vector<std::string>& args) {
   });
   // SIGHUP reloads; the signals a user may send by mistake are noted and change nothing (their
   // default action would end the daemon without a flush).
+  Options last_read = options;  // what the last reload applied
   asio::signal_set reload_signals(io);
   for (const int signal_number : {SIGHUP, SIGUSR1, SIGUSR2, SIGALRM})
     reload_signals.add(signal_number);
@@ -310,7 +328,7 @@ int run(const Options& options, const std::vector<std::string>& args) {
       if (signal_number == SIGHUP) {
         sd_notify("RELOADING=1");
         try {
-          reload(args, options, server);
+          reload(args, options, last_read, server, service, hook);
         } catch (const std::exception& failure) {
           log::error(std::string("reload failed, nothing changed: ") + failure.what());
         }

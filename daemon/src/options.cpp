@@ -45,113 +45,169 @@ constexpr EnumName<LogLevel> kLogLevelNames[] = {{LogLevel::error, "error"},
 constexpr int kBaudRates[] = {1200,   2400,   4800,   9600,   19200,  38400,  57600,
                               115200, 230400, 460800, 500000, 576000, 921600, 1000000};
 
+template <auto Member>
+bool same_as(const Options& a, const Options& b) {
+  return a.*Member == b.*Member;
+}
+
+bool same_listen(const Options& a, const Options& b) {
+  return a.listen_host == b.listen_host && a.listen_port == b.listen_port;
+}
+
+// A row of magcald's table: the option, what a reload does when its value changed, and how two
+// configurations are compared on it (nullptr: never, as for the command line's own rows).
+struct DaemonOption : cli::Option<Options> {
+  OnReload on_reload = OnReload::never;
+  bool (*same)(const Options&, const Options&) = nullptr;
+};
+
 // Every option of magcald, on the command line (--name) and in the config file (name = value):
-// the parser, the config file and --help all come from this table. The rows without a value
-// and "config" are the command line's only.
-const std::vector<cli::Option<Options>>& option_table() {
-  static const std::vector<cli::Option<Options>> table = {
-      {{"device", "PATH|sim[:k=v,...]", "sim",
-        "tty of the bridge (/dev/ttyUSB0, /dev/serial/by-id/..., /dev/magcal-bridge), or the "
-        "built-in simulated bridge (keys: magcal-sim's options, which `magcal-sim --help` lists)"},
-       [](Options& o, const std::string& v) {
-         if (v.empty())
-           throw std::invalid_argument("expected a tty path, sim or sim:key=value,...");
-         o.device = v;
-       }},
-      {{"baud", "N", "115200", "serial speed, bits/s"},
-       [](Options& o, const std::string& v) {
-         const long baud = parse_integer(v, 1, 10'000'000, "expected a standard baud rate");
-         if (std::find(std::begin(kBaudRates), std::end(kBaudRates), baud) == std::end(kBaudRates))
-           throw std::invalid_argument(
-               "expected a standard baud rate (1200 ... 115200, 230400, 460800, 921600, 1000000)");
-         o.baud = static_cast<int>(baud);
-       }},
-      {{"format", "F", "auto", "what the bridge sends: auto, binary, ascii or motioncal"},
-       [](Options& o, const std::string& v) {
-         if (v == "auto" || v == "automatic") {
-           o.format = protocol::Format::automatic;
-           return;
-         }
-         const auto format = protocol::parse_format(v);
-         if (!format) throw std::invalid_argument("expected one of " + protocol::format_names());
-         o.format = *format;
-       }},
-      {{"chip", "C", "hmc5883l", "the magnetometer: hmc5883l or qmc5883l"},
-       [](Options& o, const std::string& v) {
-         const auto chip = protocol::parse_chip(v);
-         if (!chip) throw std::invalid_argument("expected one of " + protocol::chip_names());
-         o.chip = *chip;
-       }},
-      {{"units", "U", "uT",
-        "unit samples are stored and fitted in: uT, gauss, mG, or counts (binary frames are "
-        "converted by their own gain)"},
-       [](Options& o, const std::string& v) {
-         const auto units = protocol::parse_units(v);
-         if (!units || *units == protocol::Units::unknown)
-           throw std::invalid_argument("expected one of " + unit_names());
-         o.units = *units;
-       }},
-      {{"input-units", "U", "counts", "what ascii lines carry: counts, uT, gauss or mG"},
-       [](Options& o, const std::string& v) {
-         const auto units = protocol::parse_units(v);
-         if (!units || *units == protocol::Units::unknown)
-           throw std::invalid_argument("expected one of " + unit_names());
-         o.input_units = *units;
-       }},
-      {{"listen", "HOST:PORT", "127.0.0.1:8750",
-        "HTTP address (beyond loopback needs --token-file)"},
-       [](Options& o, const std::string& v) {
-         const auto colon = v.rfind(':');
-         if (colon == std::string::npos || colon == 0)
-           throw std::invalid_argument("expected HOST:PORT, e.g. 127.0.0.1:8750");
-         std::string host = v.substr(0, colon);
-         if (host.size() > 2 && host.front() == '[' && host.back() == ']')
-           host = host.substr(1, host.size() - 2);  // [::1]:8750
-         o.listen_port = static_cast<int>(
-             parse_integer(v.substr(colon + 1), 0, 65535, "expected HOST:PORT, port 0..65535"));
-         o.listen_host = host;
-       }},
-      {{"state-dir", "DIR", "/var/lib/magcal", "sessions, samples and results"},
-       [](Options& o, const std::string& v) {
-         if (v.empty()) throw std::invalid_argument("expected a directory path");
-         o.state_dir = v;
-       }},
-      {{"token-file", "FILE", "", "bearer token for the HTTP API (first line of FILE)"},
-       [](Options& o, const std::string& v) {
-         if (v.empty()) throw std::invalid_argument("expected a file path");
-         o.token_file = v;
-       }},
-      {{"log-level", "L", "info", "error, warning, notice, info or debug"},
-       [](Options& o, const std::string& v) {
-         const auto level = parse_name(kLogLevelNames, v);
-         if (!level) throw std::invalid_argument("expected error, warning, notice, info or debug");
-         o.log_level = *level;
-       }},
-      {{"reconnect-max", "SECONDS", "2", "cap of the reopen backoff after an unplug"},
-       [](Options& o, const std::string& v) { o.reconnect_max = parse_seconds(v); }},
-      {{"stale-after", "SECONDS", "2", "no frame for this long marks the device stale"},
-       [](Options& o, const std::string& v) { o.stale_after = parse_seconds(v); }},
-      {{"on-result", "\"PROGRAM ARGS\"", "",
-        "run PROGRAM ARGS FILE after every fit and verification (no shell; absolute path)"},
-       [](Options& o, const std::string& v) { o.on_result = parse_hook_command(v); }},
-      {{"on-result-timeout", "SECONDS", "10", "kill the hook after this long"},
-       [](Options& o, const std::string& v) { o.on_result_timeout = parse_seconds(v); }},
-      {{"config", "FILE", "",
-        "key = value lines with the names above (flags override the file); an [acceptance] "
-        "section holds the pass/fail limits of /fit and /verify"},
-       [](Options& o, const std::string& v) {
-         if (v.empty()) throw std::invalid_argument("is not a file path");
-         o.config_file = v;
-       }},
-      {{"help", "", "", "this text"}, [](Options& o, const std::string&) { o.show_help = true; }},
-      {{"version", "", "", "the version"},
-       [](Options& o, const std::string&) { o.show_version = true; }},
+// the parser, the config file, --help and the reload all come from this table. The rows
+// without a value and "config" are the command line's only.
+const std::vector<DaemonOption>& option_table() {
+  static const std::vector<DaemonOption> table = {
+      {{{"device", "PATH|sim[:k=v,...]", "sim",
+         "tty of the bridge (/dev/ttyUSB0, /dev/serial/by-id/..., /dev/magcal-bridge), or the "
+         "built-in simulated bridge (keys: magcal-sim's options, which `magcal-sim --help` lists)"},
+        [](Options& o, const std::string& v) {
+          if (v.empty())
+            throw std::invalid_argument("expected a tty path, sim or sim:key=value,...");
+          o.device = v;
+        }},
+       OnReload::restart,
+       same_as<&Options::device>},
+      {{{"baud", "N", "115200", "serial speed, bits/s"},
+        [](Options& o, const std::string& v) {
+          const long baud = parse_integer(v, 1, 10'000'000, "expected a standard baud rate");
+          if (std::find(std::begin(kBaudRates), std::end(kBaudRates), baud) == std::end(kBaudRates))
+            throw std::invalid_argument(
+                "expected a standard baud rate (1200 ... 115200, 230400, 460800, 921600, 1000000)");
+          o.baud = static_cast<int>(baud);
+        }},
+       OnReload::restart,
+       same_as<&Options::baud>},
+      {{{"format", "F", "auto", "what the bridge sends: auto, binary, ascii or motioncal"},
+        [](Options& o, const std::string& v) {
+          if (v == "auto" || v == "automatic") {
+            o.format = protocol::Format::automatic;
+            return;
+          }
+          const auto format = protocol::parse_format(v);
+          if (!format) throw std::invalid_argument("expected one of " + protocol::format_names());
+          o.format = *format;
+        }},
+       OnReload::restart,
+       same_as<&Options::format>},
+      {{{"chip", "C", "hmc5883l", "the magnetometer: hmc5883l or qmc5883l"},
+        [](Options& o, const std::string& v) {
+          const auto chip = protocol::parse_chip(v);
+          if (!chip) throw std::invalid_argument("expected one of " + protocol::chip_names());
+          o.chip = *chip;
+        }},
+       OnReload::restart,
+       same_as<&Options::chip>},
+      {{{"units", "U", "uT",
+         "unit samples are stored and fitted in: uT, gauss, mG, or counts (binary frames are "
+         "converted by their own gain)"},
+        [](Options& o, const std::string& v) {
+          const auto units = protocol::parse_units(v);
+          if (!units || *units == protocol::Units::unknown)
+            throw std::invalid_argument("expected one of " + unit_names());
+          o.units = *units;
+        }},
+       OnReload::restart,
+       same_as<&Options::units>},
+      {{{"input-units", "U", "counts", "what ascii lines carry: counts, uT, gauss or mG"},
+        [](Options& o, const std::string& v) {
+          const auto units = protocol::parse_units(v);
+          if (!units || *units == protocol::Units::unknown)
+            throw std::invalid_argument("expected one of " + unit_names());
+          o.input_units = *units;
+        }},
+       OnReload::restart,
+       same_as<&Options::input_units>},
+      {{{"listen", "HOST:PORT", "127.0.0.1:8750",
+         "HTTP address (beyond loopback needs --token-file)"},
+        [](Options& o, const std::string& v) {
+          const auto colon = v.rfind(':');
+          if (colon == std::string::npos || colon == 0)
+            throw std::invalid_argument("expected HOST:PORT, e.g. 127.0.0.1:8750");
+          std::string host = v.substr(0, colon);
+          if (host.size() > 2 && host.front() == '[' && host.back() == ']')
+            host = host.substr(1, host.size() - 2);  // [::1]:8750
+          o.listen_port = static_cast<int>(
+              parse_integer(v.substr(colon + 1), 0, 65535, "expected HOST:PORT, port 0..65535"));
+          o.listen_host = host;
+        }},
+       OnReload::restart,
+       same_listen},
+      {{{"state-dir", "DIR", "/var/lib/magcal", "sessions, samples and results"},
+        [](Options& o, const std::string& v) {
+          if (v.empty()) throw std::invalid_argument("expected a directory path");
+          o.state_dir = v;
+        }},
+       OnReload::restart,
+       same_as<&Options::state_dir>},
+      {{{"token-file", "FILE", "", "bearer token for the HTTP API (first line of FILE)"},
+        [](Options& o, const std::string& v) {
+          if (v.empty()) throw std::invalid_argument("expected a file path");
+          o.token_file = v;
+        }},
+       OnReload::applied,
+       same_as<&Options::token_file>},
+      {{{"log-level", "L", "info", "error, warning, notice, info or debug"},
+        [](Options& o, const std::string& v) {
+          const auto level = parse_name(kLogLevelNames, v);
+          if (!level) throw std::invalid_argument("expected error, warning, notice, info or debug");
+          o.log_level = *level;
+        }},
+       OnReload::applied,
+       same_as<&Options::log_level>},
+      {{{"reconnect-max", "SECONDS", "2", "cap of the reopen backoff after an unplug"},
+        [](Options& o, const std::string& v) { o.reconnect_max = parse_seconds(v); }},
+       OnReload::restart,
+       same_as<&Options::reconnect_max>},
+      {{{"stale-after", "SECONDS", "2", "no frame for this long marks the device stale"},
+        [](Options& o, const std::string& v) { o.stale_after = parse_seconds(v); }},
+       OnReload::restart,
+       same_as<&Options::stale_after>},
+      {{{"on-result", "\"PROGRAM ARGS\"", "",
+         "run PROGRAM ARGS FILE after every fit and verification (no shell; absolute path)"},
+        [](Options& o, const std::string& v) { o.on_result = parse_hook_command(v); }},
+       OnReload::applied,
+       same_as<&Options::on_result>},
+      {{{"on-result-timeout", "SECONDS", "10", "kill the hook after this long"},
+        [](Options& o, const std::string& v) { o.on_result_timeout = parse_seconds(v); }},
+       OnReload::applied,
+       same_as<&Options::on_result_timeout>},
+      {{{"config", "FILE", "",
+         "key = value lines with the names above (flags override the file); an [acceptance] "
+         "section holds the pass/fail limits of /fit and /verify"},
+        [](Options& o, const std::string& v) {
+          if (v.empty()) throw std::invalid_argument("is not a file path");
+          o.config_file = v;
+        }},
+       OnReload::never,
+       nullptr},
+      {{{"help", "", "", "this text"}, [](Options& o, const std::string&) { o.show_help = true; }},
+       OnReload::never,
+       nullptr},
+      {{{"version", "", "", "the version"},
+        [](Options& o, const std::string&) { o.show_version = true; }},
+       OnReload::never,
+       nullptr},
   };
   return table;
 }
 
+std::vector<const cli::OptionText*> option_rows() {
+  std::vector<const cli::OptionText*> rows;
+  for (const auto& option : option_table()) rows.push_back(&option);
+  return rows;
+}
+
 // The row of a config file key or a flag, or nullptr.
-const cli::Option<Options>* find_option(const std::string& key) {
+const DaemonOption* find_option(const std::string& key) {
   for (const auto& option : option_table())
     if (option.name == key) return &option;
   return nullptr;
@@ -239,7 +295,7 @@ Options parse_options(const std::vector<std::string>& args) {
   // override the file wherever they stand.
   cli::Tokens tokens;
   try {
-    tokens = cli::tokenize(args, cli::rows_of(option_table()));
+    tokens = cli::tokenize(args, option_rows());
   } catch (const cli::UsageError& error) {
     throw OptionsError(error.what());
   }
@@ -266,6 +322,25 @@ Options parse_options(const std::vector<std::string>& args) {
   return options;
 }
 
+ConfigChanges config_changes(const Options& running, const Options& fresh) {
+  ConfigChanges changes;
+  for (const auto& option : option_table()) {
+    if (option.same == nullptr || option.same(running, fresh)) continue;
+    (option.on_reload == OnReload::applied ? changes.applied : changes.restart)
+        .emplace_back(option.name);
+  }
+  if (report::acceptance_limits_json(running.acceptance) !=
+      report::acceptance_limits_json(fresh.acceptance))
+    changes.applied.emplace_back("[acceptance]");
+  return changes;
+}
+
+std::optional<OnReload> on_reload_of(const std::string& key) {
+  const auto* option = find_option(key);
+  if (option == nullptr) return std::nullopt;
+  return option->on_reload;
+}
+
 const char* usage_line() {
   return "usage: magcald [options]";
 }
@@ -277,7 +352,7 @@ std::string usage_text() {
          "serves them over HTTP (see README.md, \"Running magcald\").\n"
          "\n"
          "options:\n" +
-         cli::options_help(option_table());
+         cli::options_help(option_rows());
 }
 
 const char* to_string(LogLevel level) {

@@ -42,6 +42,24 @@ struct Options {
   bool show_version = false;
 };
 
+// What a SIGHUP reload does with a key whose value changed (a column of magcald's option table).
+enum class OnReload {
+  applied,  // takes effect at once
+  restart,  // named in the reload's warning; the running value stays until a restart
+  never,    // no config file value (config, help, version)
+};
+
+// The keys whose values differ between the running configuration and a re-read one, in table
+// order, by what a reload does with them; "[acceptance]" (applied) when any limit differs.
+struct ConfigChanges {
+  std::vector<std::string> applied;
+  std::vector<std::string> restart;
+};
+ConfigChanges config_changes(const Options& running, const Options& fresh);
+
+// The option table's OnReload of a key; nullopt for no such key.
+std::optional<OnReload> on_reload_of(const std::string& key);
+
 // A bad flag, key or value; the message names the flag or the file and line.
 class OptionsError : public std::runtime_error {
  public:

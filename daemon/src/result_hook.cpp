@@ -102,6 +102,7 @@ ResultHook::~ResultHook() {
 void ResultHook::submit(std::string name, std::string content) {
   {
     std::lock_guard lock(mutex_);
+    if (command_.empty()) return;
     if (queue_.size() >= kMaxQueued) {
       ++figures_.dropped;
       log::warning("on_result: " + std::to_string(kMaxQueued) +
@@ -118,9 +119,23 @@ ResultHookFigures ResultHook::figures() {
   return figures_;
 }
 
+void ResultHook::reconfigure(std::vector<std::string> command, std::chrono::milliseconds timeout) {
+  std::lock_guard lock(mutex_);
+  command_ = std::move(command);
+  timeout_ = timeout;
+  if (command_.empty()) queue_.clear();
+}
+
+bool ResultHook::configured() {
+  std::lock_guard lock(mutex_);
+  return !command_.empty();
+}
+
 void ResultHook::worker() {
   while (true) {
     Run next;
+    std::vector<std::string> command;
+    std::chrono::milliseconds timeout{};
     {
       std::unique_lock lock(mutex_);
       wake_.wait(lock, [this] { return stopping_ || !queue_.empty(); });
@@ -128,12 +143,16 @@ void ResultHook::worker() {
       next = std::move(queue_.front());
       queue_.pop_front();
       ++figures_.runs;
+      // A copy: a reload may change them while this run goes on.
+      command = command_;
+      timeout = timeout_;
     }
-    run_once(next);
+    run_once(next, command, timeout);
   }
 }
 
-void ResultHook::run_once(const Run& run) {
+void ResultHook::run_once(const Run& run, const std::vector<std::string>& command,
+                          std::chrono::milliseconds timeout) {
   const storage::StatePath file(state_dir_, std::filesystem::path(kRunDirectory) / run.name);
   auto error = storage::make_directory(storage::StatePath(state_dir_, kRunDirectory));
   if (!error) error = storage::write_file_atomic(file, run.content);
@@ -143,14 +162,16 @@ void ResultHook::run_once(const Run& run) {
     ++figures_.failures;
     return;
   }
-  spawn_and_wait(file.full());
+  spawn_and_wait(file.full(), command, timeout);
   // The file is the run's: a hook that keeps the result copies it.
   std::error_code ignored;
   std::filesystem::remove(file.full(), ignored);
 }
 
-void ResultHook::spawn_and_wait(const std::filesystem::path& result_file) {
-  std::vector<std::string> args = command_;
+void ResultHook::spawn_and_wait(const std::filesystem::path& result_file,
+                                const std::vector<std::string>& command,
+                                std::chrono::milliseconds timeout) {
+  std::vector<std::string> args = command;
   args.push_back(result_file.string());
   std::vector<char*> argv;
   for (std::string& a : args) argv.push_back(a.data());
@@ -162,10 +183,10 @@ void ResultHook::spawn_and_wait(const std::filesystem::path& result_file) {
   };
   pid_t pid = -1;
   if (const int error = posix_spawn(&pid, argv[0], nullptr, nullptr, argv.data(), environ)) {
-    fail("cannot run " + command_.front() + ": " + std::strerror(error));
+    fail("cannot run " + command.front() + ": " + std::strerror(error));
     return;
   }
-  const auto deadline = std::chrono::steady_clock::now() + timeout_;
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
   int status = 0;
   while (true) {
     const pid_t done = waitpid(pid, &status, WNOHANG);
@@ -177,7 +198,7 @@ void ResultHook::spawn_and_wait(const std::filesystem::path& result_file) {
     if (std::chrono::steady_clock::now() >= deadline) {
       kill(pid, SIGKILL);
       waitpid(pid, &status, 0);
-      fail(command_.front() + " killed after " + std::to_string(timeout_.count()) +
+      fail(command.front() + " killed after " + std::to_string(timeout.count()) +
            " ms (on_result_timeout) for " + result_file.string());
       std::lock_guard lock(mutex_);
       ++figures_.timeouts;
@@ -189,10 +210,10 @@ void ResultHook::spawn_and_wait(const std::filesystem::path& result_file) {
     nanosleep(&pause, nullptr);
   }
   if (WIFEXITED(status) && WEXITSTATUS(status) == 0) {
-    log::info("on_result: " + command_.front() + " took " + result_file.string());
+    log::info("on_result: " + command.front() + " took " + result_file.string());
     return;
   }
-  fail(command_.front() +
+  fail(command.front() +
        (WIFEXITED(status) ? " exited with status " + std::to_string(WEXITSTATUS(status))
                           : " died by signal " + std::to_string(WTERMSIG(status))) +
        " for " + result_file.string());

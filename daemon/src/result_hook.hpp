@@ -36,8 +36,8 @@ void clear_stale_hook_runs(const std::filesystem::path& state_dir,
 
 class ResultHook {
  public:
-  // `command`: the program and its arguments (split on whitespace by the caller's config);
-  // `state_dir`: the run files go in its "on-result" directory.
+  // `command`: the program and its arguments (split on whitespace by the caller's config),
+  // empty for no hook; `state_dir`: the run files go in its "on-result" directory.
   ResultHook(std::vector<std::string> command, std::chrono::milliseconds timeout,
              std::filesystem::path state_dir);
   ~ResultHook();  // finishes (or kills at its timeout) the current run, drops the rest
@@ -45,9 +45,13 @@ class ResultHook {
   ResultHook& operator=(const ResultHook&) = delete;
 
   // Queues one run; `content` is written as on-result/<name> and that path is the run's last
-  // argument. Never waits.
+  // argument. Never waits. Without a command, nothing is queued.
   void submit(std::string name, std::string content);
   ResultHookFigures figures();
+  // A reload's new command and timeout: the runs that start from now on use them (empty: no
+  // hook; queued results are dropped, as a daemon without a hook makes none).
+  void reconfigure(std::vector<std::string> command, std::chrono::milliseconds timeout);
+  bool configured();
 
  private:
   struct Run {
@@ -55,12 +59,14 @@ class ResultHook {
     std::string content;  // the file's bytes
   };
   void worker();
-  void run_once(const Run& run);
-  // The program on `result_file`; returns once it has exited or been killed.
-  void spawn_and_wait(const std::filesystem::path& result_file);
+  void run_once(const Run& run, const std::vector<std::string>& command,
+                std::chrono::milliseconds timeout);
+  // `command` on `result_file`; returns once it has exited or been killed at `timeout`.
+  void spawn_and_wait(const std::filesystem::path& result_file,
+                      const std::vector<std::string>& command, std::chrono::milliseconds timeout);
 
-  const std::vector<std::string> command_;
-  const std::chrono::milliseconds timeout_;
+  std::vector<std::string> command_;   // under mutex_
+  std::chrono::milliseconds timeout_;  // under mutex_
   const std::filesystem::path state_dir_;
   std::mutex mutex_;
   std::condition_variable wake_;

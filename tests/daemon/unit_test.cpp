@@ -9,6 +9,7 @@
 #include <atomic>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 #include <thread>
 
 #include "daemon_service.hpp"
@@ -158,6 +159,36 @@ TEST(Options, ConfigFileErrorsNameFileAndLine) {
   write_text(file, "just words\n");
   EXPECT_THROW(parse_options({"--config", file.string()}), OptionsError);
   EXPECT_THROW(parse_options({"--config", (dir.path / "missing.conf").string()}), OptionsError);
+}
+
+TEST(Options, TheReadmesOnReloadColumnIsTheOptionTables) {
+  // daemon/README.md's config table: "| `key` | default | on reload | meaning |".
+  std::istringstream readme(read_text(MAGCAL_DAEMON_README));
+  int rows = 0;
+  for (std::string line; std::getline(readme, line);) {
+    if (line.rfind("| `", 0) != 0) continue;
+    const auto key_end = line.find("` |");
+    const std::string key = line.substr(3, key_end - 3);
+    const auto on_reload = on_reload_of(key);
+    if (!on_reload) continue;                                   // another table's row
+    const auto cell_start = line.find(" | ", key_end + 2) + 3;  // after the default
+    const std::string cell = line.substr(cell_start, line.find(" | ", cell_start) - cell_start);
+    EXPECT_EQ(cell, *on_reload == OnReload::applied ? "applied" : "restart") << key;
+    ++rows;
+  }
+  EXPECT_EQ(rows, 14);  // every config file key
+}
+
+TEST(Options, AReloadNamesTheChangedKeysByWhatItDoesWithThem) {
+  const Options running = parse_options({});
+  Options fresh =
+      parse_options({"--chip", "qmc5883l", "--log-level", "debug", "--listen", "127.0.0.1:9"});
+  fresh.acceptance.coverage_min = 0.9;
+  const ConfigChanges changes = config_changes(running, fresh);
+  EXPECT_EQ(changes.applied, (std::vector<std::string>{"log-level", "[acceptance]"}));
+  EXPECT_EQ(changes.restart, (std::vector<std::string>{"chip", "listen"}));
+  EXPECT_TRUE(config_changes(running, running).applied.empty());
+  EXPECT_TRUE(config_changes(running, running).restart.empty());
 }
 
 TEST(Storage, SampleLinesRoundTripExactly) {

@@ -247,6 +247,68 @@ TEST(Lifecycle, SighupReloadsTheTokenAndTheLogLevelAndABadTokenFileKeepsTheOld) 
   ASSERT_TRUE(daemon.running());
 }
 
+namespace {
+// The acceptance check `name` of a /fit reply, or null.
+json check_named(const json& fit, const std::string& name) {
+  for (const json& check : fit["acceptance"]["checks"])
+    if (check["name"] == name) return check;
+  return nullptr;
+}
+}  // namespace
+
+TEST(Lifecycle, SighupAppliesTheLimitsAndTheHookAndNamesEveryChangedKeyThatTakesARestart) {
+  TempDir dir("magcald-reload");
+  const fs::path conf = dir.path() / "magcald.conf", hook = dir.path() / "hook.sh",
+                 seen = dir.path() / "seen";
+  std::ofstream(hook) << "#!/bin/sh\ncp \"$1\" " << seen.string() << "\n";
+  fs::permissions(hook, fs::perms::owner_all);
+  std::ofstream(conf) << "stale-after = 2\n[acceptance]\nb_stddev_max = 0.5\n";
+  DaemonConfig config;
+  config.args = {"--device", "sim:rate=500,seed=5", "--config", conf.string()};
+  DaemonProcess daemon(config);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  ASSERT_EQ(daemon.post("/start", R"({"max_samples": 1000})").status, 201);
+  ASSERT_TRUE(wait_until([&] { return daemon.status().value("state", "") == "stopped"; }, 60s));
+  const auto before = daemon.post("/fit");
+  ASSERT_EQ(before.status, 200) << before.body;
+  EXPECT_EQ(check_named(before.json(), "b_stddev_max")["limit"], 0.5) << before.body;
+
+  // A stricter limit and a hook, which apply at once; a chip, a unit and a stale time, which
+  // take a restart.
+  std::ofstream(conf) << "chip = qmc5883l\nunits = gauss\nstale-after = 5\non-result = "
+                      << hook.string() << "\non-result-timeout = 3\n[acceptance]\n"
+                      << "b_stddev_max = 0.001\n";
+  daemon.send_signal(SIGHUP);
+  ASSERT_TRUE(
+      wait_until([&] { return daemon.log_text().find("reloaded: ") != std::string::npos; }, 10s))
+      << daemon.log_text();
+  const std::string log = daemon.log_text();
+  EXPECT_NE(log.find("reloaded: log level info; applied on-result, on-result-timeout, "
+                     "[acceptance]"),
+            std::string::npos)
+      << log;
+  EXPECT_EQ(occurrences(log, "take a restart"), 1u) << log;
+  EXPECT_NE(log.find("reload: chip, units, stale-after changed and take a restart"),
+            std::string::npos)
+      << log;
+  const auto after = daemon.post("/fit");
+  ASSERT_EQ(after.status, 200) << after.body;
+  EXPECT_EQ(check_named(after.json(), "b_stddev_max")["limit"], 0.001) << after.body;
+  EXPECT_EQ(after.json()["units"], "uT");  // units wait for the restart
+  EXPECT_TRUE(wait_until([&] { return fs::exists(seen); }, 30s)) << daemon.log_text();
+  EXPECT_EQ(json::parse(std::ifstream(seen))["result_seq"], 2);
+
+  // A reload with nothing new applies nothing, and still names what waits for a restart.
+  daemon.send_signal(SIGHUP);
+  ASSERT_TRUE(wait_until([&] { return occurrences(daemon.log_text(), "reloaded: ") == 2; }, 10s))
+      << daemon.log_text();
+  EXPECT_NE(daemon.log_text().find("reloaded: log level info; no other change"), std::string::npos)
+      << daemon.log_text();
+  EXPECT_EQ(occurrences(daemon.log_text(), "stale-after changed and take a restart"), 2u);
+  ASSERT_TRUE(daemon.running());
+}
+
 TEST(Lifecycle, ATokenFileIsTrimmedRefusedWhenOthersMayWriteItAndWarnedWhenTheyMayRead) {
   NobodyDir nobody;
   struct Case {
