@@ -5,9 +5,12 @@
 #include <sys/wait.h>
 
 #include <cerrno>
+#include <charconv>
 #include <cstring>
+#include <optional>
 #include <sstream>
 #include <stdexcept>
+#include <string_view>
 
 #include "log.hpp"
 #include "storage.hpp"
@@ -24,11 +27,26 @@ constexpr std::size_t kMaxQueued = 64;
 // The run files' directory in the state dir (removed files only; nothing reads it at load).
 constexpr const char* kRunDirectory = "on-result";
 
+// The result_seq a run file is named for ("17.json" -> 17), or nullopt for any other name.
+std::optional<std::uint64_t> run_file_seq(const std::string& name) {
+  constexpr std::string_view kSuffix = ".json";
+  if (name.size() <= kSuffix.size() ||
+      name.compare(name.size() - kSuffix.size(), kSuffix.size(), kSuffix) != 0)
+    return std::nullopt;
+  std::uint64_t seq = 0;
+  const char* end = name.data() + name.size() - kSuffix.size();
+  const auto [stop, error] = std::from_chars(name.data(), end, seq);
+  if (error != std::errc() || stop != end) return std::nullopt;
+  return seq;
+}
+
 }  // namespace
 
-// A run file left by a daemon that stopped mid-run (kill -9, power loss) belongs to no run: its
-// result stays in the session and in /results, so the file is removed and the cut run named.
-void clear_stale_hook_runs(const std::filesystem::path& state_dir) {
+// A run file left by a daemon that stopped mid-run (kill -9, power loss) belongs to no run, so
+// it is removed; the notice says whether its result is still stored, since the file may be one
+// nobody's run wrote or its result may since have been replaced by a newer one.
+void clear_stale_hook_runs(const std::filesystem::path& state_dir,
+                           const std::function<bool(std::uint64_t)>& result_stored) {
   const std::filesystem::path dir = state_dir / kRunDirectory;
   std::error_code error;
   if (!std::filesystem::is_directory(std::filesystem::symlink_status(dir, error))) return;
@@ -38,8 +56,19 @@ void clear_stale_hook_runs(const std::filesystem::path& state_dir) {
     std::error_code entry_error;
     if (!it->is_regular_file(entry_error) || it->is_symlink(entry_error)) continue;
     if (!std::filesystem::remove(it->path(), entry_error)) continue;
-    log::notice("on_result: the hook's run for " + it->path().filename().string() +
-                " was cut by a stop of magcald; the result stays in /results");
+    const std::string name = it->path().filename().string();
+    const auto seq = run_file_seq(name);
+    if (!seq) {
+      log::notice("on_result: removed " + name + " from " + dir.string() +
+                  ": it names no result (a run file is <result_seq>.json)");
+    } else if (result_stored(*seq)) {
+      log::notice("on_result: the hook's run for " + name +
+                  " was cut by a stop of magcald; result " + std::to_string(*seq) +
+                  " stays in /results");
+    } else {
+      log::notice("on_result: removed " + name + ": no result " + std::to_string(*seq) +
+                  " is stored (none was made, or a newer one of its session replaced it)");
+    }
   }
 }
 
@@ -73,6 +102,7 @@ ResultHook::~ResultHook() {
 void ResultHook::submit(std::string name, std::string content) {
   {
     std::lock_guard lock(mutex_);
+    if (command_.empty()) return;
     if (queue_.size() >= kMaxQueued) {
       ++figures_.dropped;
       log::warning("on_result: " + std::to_string(kMaxQueued) +
@@ -89,9 +119,23 @@ ResultHookFigures ResultHook::figures() {
   return figures_;
 }
 
+void ResultHook::reconfigure(std::vector<std::string> command, std::chrono::milliseconds timeout) {
+  std::lock_guard lock(mutex_);
+  command_ = std::move(command);
+  timeout_ = timeout;
+  if (command_.empty()) queue_.clear();
+}
+
+bool ResultHook::configured() {
+  std::lock_guard lock(mutex_);
+  return !command_.empty();
+}
+
 void ResultHook::worker() {
   while (true) {
     Run next;
+    std::vector<std::string> command;
+    std::chrono::milliseconds timeout{};
     {
       std::unique_lock lock(mutex_);
       wake_.wait(lock, [this] { return stopping_ || !queue_.empty(); });
@@ -99,12 +143,16 @@ void ResultHook::worker() {
       next = std::move(queue_.front());
       queue_.pop_front();
       ++figures_.runs;
+      // A copy: a reload may change them while this run goes on.
+      command = command_;
+      timeout = timeout_;
     }
-    run_once(next);
+    run_once(next, command, timeout);
   }
 }
 
-void ResultHook::run_once(const Run& run) {
+void ResultHook::run_once(const Run& run, const std::vector<std::string>& command,
+                          std::chrono::milliseconds timeout) {
   const storage::StatePath file(state_dir_, std::filesystem::path(kRunDirectory) / run.name);
   auto error = storage::make_directory(storage::StatePath(state_dir_, kRunDirectory));
   if (!error) error = storage::write_file_atomic(file, run.content);
@@ -114,14 +162,16 @@ void ResultHook::run_once(const Run& run) {
     ++figures_.failures;
     return;
   }
-  spawn_and_wait(file.full());
+  spawn_and_wait(file.full(), command, timeout);
   // The file is the run's: a hook that keeps the result copies it.
   std::error_code ignored;
   std::filesystem::remove(file.full(), ignored);
 }
 
-void ResultHook::spawn_and_wait(const std::filesystem::path& result_file) {
-  std::vector<std::string> args = command_;
+void ResultHook::spawn_and_wait(const std::filesystem::path& result_file,
+                                const std::vector<std::string>& command,
+                                std::chrono::milliseconds timeout) {
+  std::vector<std::string> args = command;
   args.push_back(result_file.string());
   std::vector<char*> argv;
   for (std::string& a : args) argv.push_back(a.data());
@@ -133,10 +183,10 @@ void ResultHook::spawn_and_wait(const std::filesystem::path& result_file) {
   };
   pid_t pid = -1;
   if (const int error = posix_spawn(&pid, argv[0], nullptr, nullptr, argv.data(), environ)) {
-    fail("cannot run " + command_.front() + ": " + std::strerror(error));
+    fail("cannot run " + command.front() + ": " + std::strerror(error));
     return;
   }
-  const auto deadline = std::chrono::steady_clock::now() + timeout_;
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
   int status = 0;
   while (true) {
     const pid_t done = waitpid(pid, &status, WNOHANG);
@@ -148,7 +198,7 @@ void ResultHook::spawn_and_wait(const std::filesystem::path& result_file) {
     if (std::chrono::steady_clock::now() >= deadline) {
       kill(pid, SIGKILL);
       waitpid(pid, &status, 0);
-      fail(command_.front() + " killed after " + std::to_string(timeout_.count()) +
+      fail(command.front() + " killed after " + std::to_string(timeout.count()) +
            " ms (on_result_timeout) for " + result_file.string());
       std::lock_guard lock(mutex_);
       ++figures_.timeouts;
@@ -160,10 +210,10 @@ void ResultHook::spawn_and_wait(const std::filesystem::path& result_file) {
     nanosleep(&pause, nullptr);
   }
   if (WIFEXITED(status) && WEXITSTATUS(status) == 0) {
-    log::info("on_result: " + command_.front() + " took " + result_file.string());
+    log::info("on_result: " + command.front() + " took " + result_file.string());
     return;
   }
-  fail(command_.front() +
+  fail(command.front() +
        (WIFEXITED(status) ? " exited with status " + std::to_string(WEXITSTATUS(status))
                           : " died by signal " + std::to_string(WTERMSIG(status))) +
        " for " + result_file.string());
