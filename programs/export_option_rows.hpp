@@ -6,6 +6,7 @@
 
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "magcal/cli/option_table.hpp"
@@ -24,16 +25,22 @@ void set_export(Target& o, const char* name, const std::string& value) {
   }
 }
 
+// --driver's default as --help says it: where the command finds the samples' chip
+// ("the daemon's chip"), else report::kDefaultDriver, the fallback the exports use.
+inline std::string driver_default_text(std::string_view chip_source) {
+  return std::string(chip_source) + ", else " + report::to_string(report::kDefaultDriver);
+}
+
 // The three rows for a command whose options keep the export options where `export_of` finds
-// them.
+// them. `driver_default` (driver_default_text) must outlive the table.
 template <class Target, report::ExportOptions& (*export_of)(Target&)>
-std::vector<cli::Option<Target>> export_option_rows() {
+std::vector<cli::Option<Target>> export_option_rows(std::string_view driver_default) {
   using V = const std::string&;
   constexpr auto set = set_export<Target, export_of>;
+  static const std::string driver_help =
+      "ardupilot/px4: the autopilot driver whose frame to write for: " + report::driver_names();
   return {
-      {{"driver", "D", "hmc5883l",
-        "ardupilot/px4: the autopilot driver whose frame to write for, hmc5883l or qmc5883l"},
-       [](Target& o, V v) { set(o, "driver", v); }},
+      {{"driver", "D", driver_default, driver_help}, [](Target& o, V v) { set(o, "driver", v); }},
       {{"external", "", "internal", "ardupilot/px4: the compass is external"},
        [](Target& o, V) { set(o, "external", "true"); }},
       {{"orient", "N", "0",

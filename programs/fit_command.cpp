@@ -47,7 +47,9 @@ constexpr const char* kFitAbout =
     "header (a line without numbers) are skipped; a header naming magnetometer columns (mx,\n"
     "mag_x, magX, ...) selects them; magcald's x_uT,y_uT,z_uT (or _gauss, _mG, _counts, from\n"
     "GET /samples) also sets the unit, as MotionCal 'Raw:' lines set uT: a --units that\n"
-    "contradicts it is an error. Also read: Arduino serial-monitor timestamps\n"
+    "contradicts it is an error; its \"# chip: NAME\" line before the header is the exports'\n"
+    "driver (without one, or --driver, a px4 export's frame is a guess, warned on stderr).\n"
+    "Also read: Arduino serial-monitor timestamps\n"
     "('12:01:02.345 -> '), MotionCal 'Raw:' lines, JSON lines ({\"mx\": ..} or {\"mag\": [..]}),\n"
     "and gzip files (FILE ending in .gz).\n";
 
@@ -157,7 +159,9 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
     const std::vector<cli::Option<O>> units = units_option_rows<O, units_of>(
         "unit of the input: counts, uT, gauss or mG. Checks the fitted field against Earth's; "
         "the autopilot exports need uT, gauss or mG");
-    const std::vector<cli::Option<O>> exports = export_option_rows<O, export_of>();
+    static const std::string driver_default =
+        driver_default_text("the chip the file names (a \"# chip:\" line, as GET /samples writes)");
+    const std::vector<cli::Option<O>> exports = export_option_rows<O, export_of>(driver_default);
     const auto named = [&rows](const char* name) {
       return std::find_if(rows.begin(), rows.end(),
                           [name](const cli::Option<O>& row) { return row.name == name; });
@@ -199,6 +203,29 @@ report::StoredPrior read_prior(const std::string& path) {
 input::SampleFile read_input(const FitCommandOptions& options) {
   if (options.input == "-") return input::read_sample_file(std::cin, options.file);
   return input::read_sample_path(options.input, options.file);
+}
+
+// The chip the exports take their driver from: the one the file names ("# chip: ..." from GET
+// /samples). Says on stderr when an export's frame is a guess: no chip named and no --driver.
+std::optional<std::string> export_chip(const FitCommandOptions& options,
+                                       const input::SampleFile& file, const std::string& name) {
+  std::optional<std::string> chip;
+  if (!file.chip.empty() && report::parse_driver(file.chip)) {
+    chip = file.chip;
+  } else if (!file.chip.empty()) {
+    std::fprintf(stderr, "magcal fit: %s: warning: the file names the chip '%s', not one of %s\n",
+                 name.c_str(), file.chip.c_str(), report::driver_names().c_str());
+  }
+  if (!chip && !options.export_options.driver &&
+      report::export_frame_depends_on_driver(options.format, options.export_options.external)) {
+    std::fprintf(stderr,
+                 "magcal fit: %s: warning: the %s export is written in the %s driver's frame, a "
+                 "guess: the file does not name its chip (GET /samples writes \"# chip: ...\"); "
+                 "give --driver, one of %s\n",
+                 name.c_str(), report::to_string(options.format),
+                 report::to_string(report::kDefaultDriver), report::driver_names().c_str());
+  }
+  return chip;
 }
 
 int run(int argc, char** argv) {
@@ -261,6 +288,7 @@ int run(int argc, char** argv) {
   report::ResultContext context;
   context.skipped_lines = file.skipped_lines;
   context.units = fit_options.units;
+  context.chip = export_chip(options, file, name);
   nlohmann::json result = report::result_to_json(*outcome.result, context);
   const bool passed = !options.accept || report_acceptance(result, *options.accept, "magcal fit");
   std::string text;

@@ -149,7 +149,9 @@ const std::vector<cli::Option<RunOptions>>& run_options() {
         {{"quiet", "", "", "no progress"}, [](O& o, V) { o.quiet = true; }},
         {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
     };
-    const std::vector<cli::Option<O>> exports = export_option_rows<O, export_of>();
+    // The daemon's export takes the chip its fit names, its device's, when no driver is given.
+    static const std::string driver_default = driver_default_text("the daemon's chip");
+    const std::vector<cli::Option<O>> exports = export_option_rows<O, export_of>(driver_default);
     const auto at = std::find_if(rows.begin(), rows.end(),
                                  [](const cli::Option<O>& row) { return row.name == "output"; });
     rows.insert(at, exports.begin(), exports.end());

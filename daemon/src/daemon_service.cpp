@@ -8,6 +8,7 @@
 #include "device_identity.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/fit/verify.hpp"
+#include "magcal/input/sample_file.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 #include "magcal/units.hpp"
@@ -380,9 +381,11 @@ Reply DaemonService::samples(std::size_t from) {
   // The rows are those the session held when the request came; a collecting session's later
   // samples are for the next request, from X-Magcal-Samples-Next on.
   const std::size_t end = extent->samples;
-  // The header names the unit: "x_uT,y_uT,z_uT" (the stored samples.csv keeps "x,y,z").
+  // The header names the unit: "x_uT,y_uT,z_uT" (the stored samples.csv keeps "x,y,z"). A
+  // comment line before it names the chip, so an offline export of the file writes its frame.
   const Unit unit = device_.sample_units();
-  std::string header = axis_column_name(0, unit) + "," + axis_column_name(1, unit) + "," +
+  std::string header = (extent->chip.empty() ? "" : input::chip_comment_line(extent->chip)) +
+                       axis_column_name(0, unit) + "," + axis_column_name(1, unit) + "," +
                        axis_column_name(2, unit) + "\n";
   Reply reply;
   reply.content_type = "text/csv; charset=utf-8";

@@ -109,6 +109,7 @@ class SessionStore {
   struct SampleExtent {
     std::string session_id;
     std::size_t samples = 0;
+    std::string chip;  // the samples' chip at the session's start, empty for older sessions
   };
   std::optional<SampleExtent> sample_extent();
   // The samples of session `id`: from memory for the newest session, else read from its

@@ -505,7 +505,11 @@ class SampleFileReader {
       }
     }
     std::string_view trimmed = without_timestamp(trim(line));
-    if (trimmed.empty() || trimmed.front() == '#') return;
+    if (trimmed.empty()) return;
+    if (trimmed.front() == '#') {
+      if (state_ == ReaderState::expecting_first_line) take_chip_comment(trimmed);
+      return;
+    }
     if (trimmed.front() == '{') {
       feed_json(trimmed, line_number);
       return;
@@ -651,6 +655,12 @@ class SampleFileReader {
   }
 
  private:
+  // "# chip: qmc5883l" before the header (chip_comment_line); other comments say nothing.
+  void take_chip_comment(std::string_view comment) {
+    if (!comment.starts_with(kChipCommentPrefix)) return;
+    file_.chip = std::string(trim(comment.substr(kChipCommentPrefix.size())));
+  }
+
   // The unit the header names the fitted columns in ("x_uT,y_uT,z_uT"), when it names one.
   void take_header_unit() {
     if (!file_.header || json_keys_) return;

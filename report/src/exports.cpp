@@ -325,7 +325,7 @@ Driver driver_for(const ExportOptions& options, const json& result) {
   if (result.contains("chip") && result.at("chip").is_string()) {
     if (auto chip = parse_driver(result.at("chip").get<std::string>())) return *chip;
   }
-  return Driver::hmc5883l;
+  return kDefaultDriver;
 }
 
 std::string form_note(const StoredCalibration& cal, const PhysicalCalibration& p,
@@ -554,6 +554,18 @@ std::string driver_names() {
   for (const DriverFacts& row : driver_table())
     names += (names.empty() ? "" : ", ") + std::string(row.name);
   return names;
+}
+
+bool export_frame_depends_on_driver(ExportFormat format, bool external) {
+  const auto frame = [format, external](const DriverFacts& row) -> const Eigen::Matrix3d* {
+    if (format == ExportFormat::ardupilot) return &row.ardupilot_axes;
+    if (format == ExportFormat::px4) return external ? &row.px4_external : &row.px4_internal;
+    return nullptr;  // json and c are in the datasheet's axes
+  };
+  const Eigen::Matrix3d* first = frame(driver_table()[0]);
+  if (first == nullptr) return false;
+  return std::any_of(driver_table().begin(), driver_table().end(),
+                     [&](const DriverFacts& row) { return *frame(row) != *first; });
 }
 
 bool set_export_option(ExportOptions& options, const std::string& name, const std::string& value) {

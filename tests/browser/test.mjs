@@ -514,16 +514,19 @@ async function checkIncremental(base, replies, samples) {
             `last ended (${mine.map((r) => `${r.from}+${r.rows}`).join(' ')}), no sample sent twice`,
         JSON.stringify(mine));
   const full = (await apiText(base, '/samples')).trimEnd().split('\n');
+  const head = 2;  // the "# chip: ..." line and the header naming the unit
   const part = await fetch(`${base}/samples?from=100`);
   const partLines = (await part.text()).trimEnd().split('\n');
   check(part.headers.get('x-magcal-session') === status.session.id &&
             part.headers.get('x-magcal-samples-next') === String(samples) &&
-            partLines[0] === full[0] && partLines.slice(1).join('\n') === full.slice(101).join('\n'),
-        `incremental: /samples?from=100 is the header and rows 100..${samples - 1} of /samples, next ${samples}`);
+            partLines.slice(0, head).join('\n') === full.slice(0, head).join('\n') &&
+            partLines.slice(head).join('\n') === full.slice(head + 100).join('\n'),
+        `incremental: /samples?from=100 is the chip line, the header and rows 100..${samples - 1} of /samples, next ${samples}`);
   const beyond = await fetch(`${base}/samples?from=${samples + 100}`);
   const beyondText = await beyond.text();
-  check(beyond.status === 200 && beyondText.trimEnd() === full[0] && csvRows(beyondText) === 0,
-        `incremental: from beyond the end gives the header only ("${beyondText.trimEnd()}")`);
+  check(beyond.status === 200 && beyondText.trimEnd() === full.slice(0, head).join('\n') &&
+            csvRows(beyondText) === 0,
+        `incremental: from beyond the end gives the chip line and the header only ("${beyondText.trimEnd()}")`);
   for (const bad of ['-1', 'abc', '1.5', '', '+3', '99999999999999999999']) {
     const reply = await fetch(`${base}/samples?from=${encodeURIComponent(bad)}`);
     const body = await reply.json().catch(() => null);

@@ -262,6 +262,8 @@ TEST(DeviceApi, ABridgeThatDoesNotAnswerTheSelfTestGives504AndAGainChangeIsRecor
   std::istringstream lines(samples.body);
   std::string line;
   std::getline(lines, line);
+  EXPECT_EQ(line, "# chip: hmc5883l");
+  std::getline(lines, line);
   EXPECT_EQ(line, "x_uT,y_uT,z_uT");
   int rows = 0;
   while (std::getline(lines, line)) {

@@ -92,8 +92,8 @@ TEST(Daemon, CollectStopFitResultAndTheErrorPaths) {
   EXPECT_EQ(daemon->get("/sessions/nope").status, 404);
   EXPECT_EQ(daemon->get("/sessions/nope/result").status, 404);
   const auto samples = daemon->get("/samples");
-  EXPECT_EQ(samples.body.rfind("x_uT,y_uT,z_uT\n", 0), 0u);
-  EXPECT_EQ(std::count(samples.body.begin(), samples.body.end(), '\n'), 801);
+  EXPECT_EQ(samples.body.rfind("# chip: hmc5883l\nx_uT,y_uT,z_uT\n", 0), 0u);
+  EXPECT_EQ(std::count(samples.body.begin(), samples.body.end(), '\n'), 802);
   const auto metrics = daemon->get("/metrics").body;
   EXPECT_NE(metrics.find("magcal_frames_ok_total 800\n"), std::string::npos) << metrics;
   EXPECT_NE(metrics.find("magcal_device_connected 1\n"), std::string::npos);

@@ -17,10 +17,10 @@ using nlohmann::json;
 
 namespace {
 
-// The CSV's lines after its header.
+// The CSV's lines after its chip line and header.
 std::vector<std::string> rows(const std::string& csv) {
   std::vector<std::string> out;
-  std::size_t pos = csv.find('\n');
+  std::size_t pos = csv.find('\n', csv.starts_with("# chip: ") ? csv.find('\n') + 1 : 0);
   while (pos != std::string::npos && pos + 1 < csv.size()) {
     const std::size_t end = csv.find('\n', pos + 1);
     out.push_back(csv.substr(pos + 1, end - pos - 1));
@@ -65,11 +65,12 @@ TEST_F(SamplesFrom, OnlyRowsFromTheIndexOnWithTheSessionAndTheNextIndex) {
   EXPECT_EQ(header_of(all, "X-Magcal-Samples-Next"), "300");
   const auto all_rows = rows(all.body);
   ASSERT_EQ(all_rows.size(), 300u);
-  EXPECT_EQ(all.body.rfind("x_uT,y_uT,z_uT\n", 0), 0u);
+  // The chip's comment line, then the header naming the unit.
+  EXPECT_EQ(all.body.rfind("# chip: hmc5883l\nx_uT,y_uT,z_uT\n", 0), 0u);
 
   const auto later = daemon->get("/samples?from=100");
   ASSERT_EQ(later.status, 200);
-  EXPECT_EQ(later.body.rfind("x_uT,y_uT,z_uT\n", 0), 0u) << "the same header";
+  EXPECT_EQ(later.body.rfind("# chip: hmc5883l\nx_uT,y_uT,z_uT\n", 0), 0u) << "the same header";
   EXPECT_EQ(rows(later.body), std::vector<std::string>(all_rows.begin() + 100, all_rows.end()));
   EXPECT_EQ(header_of(later, "X-Magcal-Samples-Next"), "300");
   EXPECT_EQ(header_of(later, "X-Magcal-Session"), id);
@@ -77,12 +78,12 @@ TEST_F(SamplesFrom, OnlyRowsFromTheIndexOnWithTheSessionAndTheNextIndex) {
   EXPECT_EQ(daemon->get("/samples?from=0").body, all.body);
   const auto last = daemon->get("/samples?from=299");
   EXPECT_EQ(rows(last.body), std::vector<std::string>{all_rows.back()});
-  // At or beyond the end: the header only.
+  // At or beyond the end: the chip line and the header only.
   for (const std::string from : {"300", "301", "1000000", "999999999999999999"}) {
     SCOPED_TRACE(from);
     const auto none = daemon->get("/samples?from=" + from);
     EXPECT_EQ(none.status, 200);
-    EXPECT_EQ(none.body, "x_uT,y_uT,z_uT\n");
+    EXPECT_EQ(none.body, "# chip: hmc5883l\nx_uT,y_uT,z_uT\n");
     EXPECT_EQ(header_of(none, "X-Magcal-Samples-Next"), "300");
   }
 }

@@ -75,7 +75,8 @@ TEST(DaemonUnits, AnswersInMicroteslaWithEachFrameConvertedByItsOwnGain) {
   EXPECT_LT(result["verification"]["radius_std"].get<double>(), 0.05);  // noise ~1 %
 
   const auto samples = daemon->get("/samples");
-  EXPECT_EQ(samples.body.rfind("x_uT,y_uT,z_uT\n", 0), 0u) << samples.body.substr(0, 40);
+  EXPECT_EQ(samples.body.rfind("# chip: hmc5883l\nx_uT,y_uT,z_uT\n", 0), 0u)
+      << samples.body.substr(0, 40);
 
   const auto in_gauss = daemon->post("/fit", R"({"model": "full", "units": "gauss"})");
   ASSERT_EQ(in_gauss.status, 200) << in_gauss.body;
@@ -134,7 +135,8 @@ TEST(DaemonUnits, CountsOnRequestAndThenNoAutopilotExport) {
   const auto refused = daemon->get("/result?format=ardupilot");
   EXPECT_EQ(refused.status, 422) << refused.body;
   EXPECT_EQ(refused.json()["error"]["code"], "UNITS_NOT_PHYSICAL");
-  EXPECT_EQ(daemon->get("/samples").body.rfind("x_counts,y_counts,z_counts\n", 0), 0u);
+  EXPECT_EQ(daemon->get("/samples").body.rfind("# chip: hmc5883l\nx_counts,y_counts,z_counts\n", 0),
+            0u);
 }
 
 // A session whose stored samples are finite but huge (a damaged or hand-made samples.csv): a fit
@@ -266,7 +268,7 @@ TEST(DaemonUnits, MagcalFitTakesTheUnitFromTheSamplesHeaderInEachUnit) {
     ASSERT_EQ(daemon->post("/stop").status, 200);
     const auto samples = daemon->get("/samples");
     ASSERT_EQ(samples.status, 200);
-    const std::string header = magcal::axis_column_name(0, unit) + "," +
+    const std::string header = "# chip: hmc5883l\n" + magcal::axis_column_name(0, unit) + "," +
                                magcal::axis_column_name(1, unit) + "," +
                                magcal::axis_column_name(2, unit) + "\n";
     EXPECT_EQ(samples.body.rfind(header, 0), 0u) << samples.body.substr(0, 40);
@@ -298,4 +300,63 @@ TEST(DaemonUnits, MagcalFitTakesTheUnitFromTheSamplesHeaderInEachUnit) {
       EXPECT_NE(ardupilot.err.find("counts"), std::string::npos) << ardupilot.err;
     }
   }
+}
+
+namespace {
+
+// The line of an export that names its frame ("# Frame: the qmc5883l driver's ...").
+std::string frame_line(const std::string& text) {
+  const std::size_t at = text.find("# Frame: ");
+  return at == std::string::npos ? std::string() : text.substr(at, text.find('\n', at) - at);
+}
+
+}  // namespace
+
+// GET /samples names the session's chip ("# chip: qmc5883l" before its header), so `magcal fit
+// --format px4` on that CSV writes the frame the daemon's own px4 export does; a file naming no
+// chip gets the default driver's frame with a warning that it is a guess, unless --driver.
+TEST(DaemonUnits, MagcalFitTakesTheDriverFromTheChipTheSamplesName) {
+  auto daemon = daemon_on("sim:rate=500,seed=5", {"--chip", "qmc5883l"});
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) >= 600; }, 30s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  const auto own = daemon->get("/result?format=px4");
+  ASSERT_EQ(own.status, 200) << own.body;
+  const std::string frame = frame_line(own.body);
+  EXPECT_NE(frame.find("the qmc5883l driver's"), std::string::npos) << own.body;
+
+  const auto samples = daemon->get("/samples");
+  ASSERT_EQ(samples.status, 200);
+  EXPECT_EQ(samples.body.rfind("# chip: qmc5883l\nx_uT,y_uT,z_uT\n", 0), 0u)
+      << samples.body.substr(0, 40);
+  TempDir scratch("magcal-chip-fit");
+  const std::string csv = (scratch.path() / "q.csv").string();
+  write_text(csv, samples.body);
+  const std::string bare = (scratch.path() / "bare.csv").string();
+  write_text(bare, samples.body.substr(samples.body.find('\n') + 1));  // without the chip line
+  const auto fit = [&](const std::string& file, std::vector<std::string> args) {
+    args.insert(args.begin(), {MAGCAL_PATH, "fit", "--format", "px4"});
+    args.push_back(file);
+    return run(args, scratch.path());
+  };
+
+  const RunResult named = fit(csv, {});
+  ASSERT_EQ(named.exit_code, 0) << named.err;
+  EXPECT_EQ(frame_line(named.out), frame);
+  EXPECT_EQ(named.err, "");
+  EXPECT_NE(named.out.find("# chip: qmc5883l"), std::string::npos) << named.out;
+
+  const RunResult guessed = fit(bare, {});
+  ASSERT_EQ(guessed.exit_code, 0) << guessed.err;
+  EXPECT_NE(frame_line(guessed.out).find("the hmc5883l driver's"), std::string::npos);
+  EXPECT_NE(guessed.err.find("warning: the px4 export is written in the hmc5883l driver's frame, "
+                             "a guess: the file does not name its chip"),
+            std::string::npos)
+      << guessed.err;
+
+  const RunResult told = fit(bare, {"--driver", "qmc5883l"});
+  ASSERT_EQ(told.exit_code, 0) << told.err;
+  EXPECT_EQ(frame_line(told.out), frame);
+  EXPECT_EQ(told.err, "");
 }

@@ -87,6 +87,7 @@ inline std::vector<Reading> parse_samples_csv(const std::string& text) {
   std::string line;
   bool header = true;
   while (std::getline(in, line)) {
+    if (line.starts_with("# chip: ")) continue;  // /samples names the chip before its header
     if (header) {
       // samples.csv on disk, or /samples naming its unit.
       EXPECT_TRUE(line == "x,y,z" || line == "x_counts,y_counts,z_counts") << line;

@@ -525,6 +525,16 @@ TEST(SampleFile, ReadsArduinoSerialMonitorCopiesAndMotionCalRawLines) {
   EXPECT_EQ(read(cases[4].text, cases[4].columns).microtesla_samples, 0U);
 }
 
+// The comment line magcald's GET /samples writes before its header names the chip; other
+// comments, and one after the first data line, name none.
+TEST(SampleFile, AChipCommentBeforeTheHeaderNamesTheSamplesChip) {
+  const SampleFile named = read(chip_comment_line("qmc5883l") + "x_uT,y_uT,z_uT\n1,2,3\n");
+  EXPECT_EQ(named.chip, "qmc5883l");
+  EXPECT_EQ(named.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}}));
+  EXPECT_EQ(read("# logged on bench 2\nx,y,z\n1,2,3\n").chip, "");
+  EXPECT_EQ(read("1,2,3\n# chip: qmc5883l\n4,5,6\n").chip, "");
+}
+
 // The header magcald's GET /samples writes (x_uT,y_uT,z_uT, ...; axis_column_name) names the
 // samples' unit, as Raw: lines do; other headers name none.
 TEST(SampleFile, AHeaderNamingTheColumnsByUnitSetsTheSamplesUnit) {

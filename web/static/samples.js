@@ -96,7 +96,7 @@ function reset(id, resync = false) {
   document.body.dataset.samplesSession = id || '';
 }
 
-// CSV "x,y,z" rows after a header line (non-numeric lines are skipped); returns the rows added.
+// CSV "x,y,z" rows after a comment and a header line (non-numeric lines are skipped); returns the rows added.
 function append(text) {
   const before = count;
   const lines = text.split('\n');
@@ -107,7 +107,8 @@ function append(text) {
     grown.set(buffer.subarray(0, 3 * count));
     buffer = grown;
   }
-  const header = /^x_([A-Za-z]+),/.exec(lines[0] || '');
+  // The header follows the "# chip: ..." line.
+  const header = /^x_([A-Za-z]+),/.exec(lines.find((line) => !line.startsWith('#')) || '');
   if (header) units = header[1];
   for (const line of lines) {
     const fields = line.split(',');

@@ -46,7 +46,17 @@ struct SampleFile {
   // columns x_uT,y_uT,z_uT as magcald's GET /samples writes them), and what fixed it.
   Unit unit = Unit::unknown;
   std::string unit_source;  // e.g. "its header names the columns x_uT, y_uT, z_uT"
+  // The sensor chip a "# chip: NAME" line before the header names (magcald's GET /samples
+  // writes it: the exports' driver frame depends on it), empty when none does.
+  std::string chip;
 };
+
+// The comment line naming the samples' chip, as magcald's GET /samples writes it before its
+// header and the reader takes it into SampleFile::chip: "# chip: qmc5883l\n".
+inline constexpr std::string_view kChipCommentPrefix = "# chip: ";
+inline std::string chip_comment_line(std::string_view chip) {
+  return std::string(kChipCommentPrefix) + std::string(chip) + "\n";
+}
 
 // Error with the 1-based line number it concerns (0 when not about one line).
 class SampleFileError : public std::runtime_error {
@@ -60,7 +70,8 @@ class SampleFileError : public std::runtime_error {
 };
 
 // Reads one sample per line: numbers separated by commas or whitespace; '#' lines and a header
-// line are skipped. Throws SampleFileError for a malformed line unless skip_bad.
+// line are skipped (a "# chip: NAME" line before the header sets SampleFile::chip). Throws
+// SampleFileError for a malformed line unless skip_bad.
 //
 // Rules:
 // - A separator is a run of spaces/tabs holding at most one comma; "1,,3" has an empty field 2.

@@ -68,9 +68,12 @@ std::optional<Driver> parse_driver(const std::string& text);  // the table's nam
 // What parse_driver takes, as printed: "hmc5883l, qmc5883l".
 std::string driver_names();
 
+// The driver an export is written for when neither the options nor the result's "chip" name one.
+inline constexpr Driver kDefaultDriver = Driver::hmc5883l;
+
 // Where and how the sensor sits, as the autopilot is told (README.md, "Exports").
 struct ExportOptions {
-  std::optional<Driver> driver;  // default: the result's "chip", else hmc5883l
+  std::optional<Driver> driver;  // default: the result's "chip", else kDefaultDriver
   bool external = false;         // COMPASS_EXTERNAL / an external PX4 bus
   // ArduPilot Rotation enum value (AP_Math/rotations.h; PX4's enum has the same numbers for
   // these): COMPASS_ORIENT / CAL_MAG0_ROT for an external compass, the board's
@@ -84,6 +87,10 @@ inline constexpr int kMaxOrientation = 37;
 // false when `name` is not an export option; throws std::invalid_argument naming the value and
 // what it may be.
 bool set_export_option(ExportOptions& options, const std::string& name, const std::string& value);
+
+// True when `format` written for one driver differs from the same written for another (px4: the
+// drivers publish different axes), so a driver taken by default would be a guess.
+bool export_frame_depends_on_driver(ExportFormat format, bool external);
 
 // An export refused because the calibration breaks the target's limits (ArduPilot's DIA, ODI,
 // offset and field checks, a value no C float holds, a result in counts for an autopilot):
