@@ -284,6 +284,7 @@ struct Attempt {
   int exit_code = 0;  // 0 pass, 3 fail, 1 not completed, could not fit or verify, export refused
   json reply;         // the result, verification or refusal JSON
   std::string export_text;  // with --export: the export of the result
+  std::string why_not;      // when it did not pass, for "--output not written (...)"
 };
 
 // Names the failing checks on stderr; true when the reply passed. Without acceptance limits
@@ -314,12 +315,12 @@ bool report_acceptance(const json& reply, const json& fit) {
 // Failure{2} for an error (which no new attempt mends).
 Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
   const RotationEnd first = collect(daemon, options, "rotation 1");
-  if (!first.completed) return {1, not_completed(first), {}};
+  if (!first.completed) return {1, not_completed(first), {}, "the rotation was not completed"};
   int status = 0;
   const json fit = daemon.request_json("POST", "/fit", options.fit_body, &status);
   if (status == 422) {
     std::fprintf(stderr, "magcal run: cannot calibrate: %s\n", error_text(fit).c_str());
-    return {1, fit, {}};
+    return {1, fit, {}, "the fit was refused"};
   }
   if (status != 200) throw Failure{2, "POST /fit: " + error_text(fit)};
   // POST /fit fits the daemon's current session: one another client started after this
@@ -330,7 +331,7 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
     replaced.why = "another client's session " + fit.value("session_id", "?") +
                    " was the daemon's current one when this run fitted";
     std::fprintf(stderr, "magcal run: %s\n", replaced.why.c_str());
-    return {1, not_completed(replaced), {}};
+    return {1, not_completed(replaced), {}, "another client's session was fitted"};
   }
   Attempt attempt;
   attempt.reply = fit;
@@ -344,7 +345,7 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
       const json refusal = json::parse(text, nullptr, false);
       std::fprintf(stderr, "magcal run: export refused (%s)\n",
                    refusal.is_discarded() ? text.c_str() : error_text(refusal).c_str());
-      return {1, fit, {}};
+      return {1, fit, {}, "the export was refused"};
     }
     if (code != 200) {
       const json reply = json::parse(text, nullptr, false);
@@ -355,7 +356,8 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
   }
   if (options.verify) {
     const RotationEnd second = collect(daemon, options, "rotation 2 (verification)");
-    if (!second.completed) return {1, not_completed(second), {}};
+    if (!second.completed)
+      return {1, not_completed(second), {}, "the verification rotation was not completed"};
     // This rotation's calibration on the second rotation's samples: "latest" would take a fit
     // another client made meanwhile, even one of the second rotation itself.
     json body = {{"calibration", rotation}, {"session", second.session.value("id", "")}};
@@ -364,11 +366,12 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
     attempt.reply = daemon.request_json("POST", "/verify", body, &status);
     if (status == 422) {
       std::fprintf(stderr, "magcal run: cannot verify: %s\n", error_text(attempt.reply).c_str());
-      return {1, attempt.reply, {}};
+      return {1, attempt.reply, {}, "the verification was refused"};
     }
     if (status != 200) throw Failure{2, "POST /verify: " + error_text(attempt.reply)};
   }
   attempt.exit_code = report_acceptance(attempt.reply, fit) ? 0 : 3;
+  if (attempt.exit_code != 0) attempt.why_not = "the unit did not pass";
   return attempt;
 }
 
@@ -438,8 +441,8 @@ int run(int argc, char** argv) {
       write_whole(*options.output, last.export_text);
     } else {
       std::error_code error;
-      std::fprintf(stderr, "magcal run: %s not written (the run did not pass)%s\n",
-                   options.output->c_str(),
+      std::fprintf(stderr, "magcal run: %s not written (%s)%s\n", options.output->c_str(),
+                   last.why_not.c_str(),
                    std::filesystem::exists(*options.output, error)
                        ? "; the file there is an earlier one, left as it was"
                        : "");

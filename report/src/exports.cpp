@@ -302,7 +302,7 @@ struct PhysicalCalibration {
 PhysicalCalibration physical(const StoredCalibration& cal, Unit target, const char* who) {
   const std::optional<double> factor = conversion_factor(cal.units, target);
   if (!factor || !is_physical(cal.units)) {
-    throw ExportRefused("UNITS_NOT_PHYSICAL",
+    throw ExportRefused(ExportRefusal::units_not_physical,
                         std::string("the result is in ") + to_string(cal.units) + "; " + who +
                             " needs a field in " + to_string(target) +
                             ": fit samples in uT, gauss or mG (the daemon converts binary "
@@ -361,8 +361,9 @@ std::string render_c(const StoredCalibration& cal, const json& result) {
   // in reading order, before anything is printed.
   const auto check = [](double value, const std::string& name) {
     if (!(std::abs(value) <= static_cast<double>(std::numeric_limits<float>::max()))) {
-      throw ExportRefused("NOT_A_FLOAT", name + " = " + number_text(value) +
-                                             " is beyond what a C float holds (3.4e38)");
+      throw ExportRefused(
+          ExportRefusal::not_a_float,
+          name + " = " + number_text(value) + " is beyond what a C float holds (3.4e38)");
     }
   };
   for (Eigen::Index i = 0; i < 3; ++i) check(cal.b[i], "b[" + std::to_string(i) + "]");
@@ -397,23 +398,23 @@ void check_ardupilot_limits(const Eigen::Vector3d& ofs, const Eigen::Matrix3d& m
   const char* axis[] = {"X", "Y", "Z"};
   for (Eigen::Index i = 0; i < 3; ++i) {
     if (!(m(i, i) > kArduPilotDiagMin && m(i, i) < kArduPilotDiagMax))
-      throw ExportRefused("ARDUPILOT_LIMITS",
+      throw ExportRefused(ExportRefusal::ardupilot_limits,
                           std::string("COMPASS_DIA_") + axis[i] + " = " + number_text(m(i, i)) +
                               " is outside ArduPilot's 0.2..5 (CompassCalibrator::fit_acceptable)");
     if (!(std::abs(ofs[i]) < kArduPilotOffsetMaxMg))
-      throw ExportRefused("ARDUPILOT_LIMITS",
+      throw ExportRefused(ExportRefusal::ardupilot_limits,
                           std::string("COMPASS_OFS_") + axis[i] + " = " + number_text(ofs[i]) +
                               " mG is beyond COMPASS_OFFS_MAX's default 1800 mG");
   }
   const double odi[] = {m(0, 1), m(0, 2), m(1, 2)};
   for (int i = 0; i < 3; ++i) {
     if (!(std::abs(odi[i]) < kArduPilotOffdiagMax))
-      throw ExportRefused("ARDUPILOT_LIMITS", std::string("COMPASS_ODI_") + axis[i] + " = " +
-                                                  number_text(odi[i]) +
-                                                  " is not within ArduPilot's |ODI| < 1");
+      throw ExportRefused(ExportRefusal::ardupilot_limits,
+                          std::string("COMPASS_ODI_") + axis[i] + " = " + number_text(odi[i]) +
+                              " is not within ArduPilot's |ODI| < 1");
   }
   if (!(radius_mg > kArduPilotRadiusMinMg && radius_mg < kArduPilotRadiusMaxMg))
-    throw ExportRefused("ARDUPILOT_LIMITS",
+    throw ExportRefused(ExportRefusal::ardupilot_limits,
                         "the field radius " + number_text(radius_mg) +
                             " mG is outside ArduPilot's 150..950 mG (FIELD_RADIUS_MIN/MAX)");
 }
@@ -478,15 +479,16 @@ void check_px4_limits(const Eigen::Vector3d& off, double radius_gauss) {
   const char* axis[] = {"X", "Y", "Z"};
   for (Eigen::Index i = 0; i < 3; ++i) {
     if (!(std::abs(off[i]) <= kPx4OffsetMaxGauss))
-      throw ExportRefused("PX4_LIMITS", std::string("CAL_MAG0_") + axis[i] +
-                                            "OFF = " + number_text(off[i]) +
-                                            " G is beyond the 1.3 G past which PX4 warns the "
-                                            "magnetometer saturates (MAG_MAX_OFFSET_LEN)");
+      throw ExportRefused(ExportRefusal::px4_limits,
+                          std::string("CAL_MAG0_") + axis[i] + "OFF = " + number_text(off[i]) +
+                              " G is beyond the 1.3 G past which PX4 warns the "
+                              "magnetometer saturates (MAG_MAX_OFFSET_LEN)");
   }
   if (!(radius_gauss >= kPx4FieldMinGauss && radius_gauss <= kPx4FieldMaxGauss))
-    throw ExportRefused("PX4_LIMITS", "the field radius " + number_text(radius_gauss) +
-                                          " G is outside the 0.05..0.85 G PX4's EKF2 takes for "
-                                          "Earth's field: are the samples' units right?");
+    throw ExportRefused(ExportRefusal::px4_limits,
+                        "the field radius " + number_text(radius_gauss) +
+                            " G is outside the 0.05..0.85 G PX4's EKF2 takes for "
+                            "Earth's field: are the samples' units right?");
 }
 
 std::string param_line_px4(const char* name, double value) {
@@ -504,7 +506,7 @@ std::string render_px4(const StoredCalibration& cal, const json& result,
   const Eigen::Matrix3d s = d * p.A * d.transpose();
   for (Eigen::Index i = 0; i < 3; ++i) {
     if (!(s(i, i) > 0))
-      throw ExportRefused("PX4_LIMITS", "a CAL_MAG0_*SCALE would not be positive");
+      throw ExportRefused(ExportRefusal::px4_limits, "a CAL_MAG0_*SCALE would not be positive");
   }
   check_px4_limits(off, p.field_radius);
   std::string out;
@@ -568,6 +570,10 @@ bool export_frame_depends_on_driver(ExportFormat format, bool external) {
                      [&](const DriverFacts& row) { return *frame(row) != *first; });
 }
 
+// The values "external" takes (magcald's ?external=; `--external` sets "true").
+constexpr EnumName<bool> kExternalNames[] = {
+    {true, "true"}, {false, "false"}, {true, "1"}, {false, "0"}};
+
 bool set_export_option(ExportOptions& options, const std::string& name, const std::string& value) {
   if (name == "driver") {
     const auto driver = parse_driver(value);
@@ -575,9 +581,14 @@ bool set_export_option(ExportOptions& options, const std::string& name, const st
       throw std::invalid_argument("driver '" + value + "' is not one of " + driver_names());
     options.driver = driver;
   } else if (name == "external") {
-    if (value != "true" && value != "false" && value != "1" && value != "0")
-      throw std::invalid_argument("external '" + value + "' is not one of true, false");
-    options.external = value == "true" || value == "1";
+    const auto external = parse_name(kExternalNames, value);
+    if (!external) {
+      std::string taken;  // every spelling, the aliases too: the error lists what parses
+      for (const EnumName<bool>& row : kExternalNames)
+        taken += (taken.empty() ? "" : ", ") + std::string(row.name);
+      throw std::invalid_argument("external '" + value + "' is not one of " + taken);
+    }
+    options.external = *external;
   } else if (name == "orient") {
     // At most 3 digits: no sign, no spaces, nothing std::stoi would wrap.
     const bool digits = !value.empty() && value.size() <= 3 &&
@@ -611,6 +622,21 @@ constexpr EnumName<ExportFormat> kExportFormatNames[] = {{ExportFormat::json, "j
                                                          {ExportFormat::c, "c"},
                                                          {ExportFormat::ardupilot, "ardupilot"},
                                                          {ExportFormat::px4, "px4"}};
+
+// The codes of ExportRefused (enum_names.hpp): the daemon's 422 and `magcal fit`'s stderr.
+constexpr EnumName<ExportRefusal> kExportRefusalNames[] = {
+    {ExportRefusal::ardupilot_limits, "ARDUPILOT_LIMITS"},
+    {ExportRefusal::px4_limits, "PX4_LIMITS"},
+    {ExportRefusal::units_not_physical, "UNITS_NOT_PHYSICAL"},
+    {ExportRefusal::not_a_float, "NOT_A_FLOAT"}};
+
+const char* to_string(ExportRefusal code) {
+  return name_of(kExportRefusalNames, code, "EXPORT_REFUSED");
+}
+
+std::string export_refusal_codes() {
+  return spellings(kExportRefusalNames);
+}
 
 const char* to_string(ExportFormat format) {
   return name_of(kExportFormatNames, format, "json");

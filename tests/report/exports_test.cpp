@@ -2,8 +2,11 @@
 // (ArduPilot: field = M (raw + OFS) in mG; PX4: S (raw - OFF) in gauss) applied to the exported
 // numbers must reproduce K (m - b) scaled to the field radius.
 #include <cmath>
+#include <fstream>
 #include <map>
 #include <numbers>
+#include <regex>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -161,6 +164,58 @@ TEST(ExportOptions, QueryParametersAndCliOptionsAreParsedOneWay) {
     }
   }
   EXPECT_EQ(options.driver, Driver::qmc5883l);
+}
+
+// A bad "external" names every value it takes, and each value it names is taken.
+TEST(ExportOptions, ABadExternalListsEveryValueTaken) {
+  ExportOptions options;
+  const std::string prefix = "external 'yes' is not one of ";
+  std::string listed;
+  try {
+    set_export_option(options, "external", "yes");
+    ADD_FAILURE() << "external 'yes' accepted";
+  } catch (const std::invalid_argument& error) {
+    listed = error.what();
+  }
+  ASSERT_EQ(listed.rfind(prefix, 0), 0u) << listed;
+  EXPECT_EQ(listed.substr(prefix.size()), "true, false, 1, 0");
+  std::istringstream values(listed.substr(prefix.size()));
+  for (std::string value; std::getline(values >> std::ws, value, ',');)
+    EXPECT_TRUE(set_export_option(options, "external", value)) << value;
+}
+
+// The codes the docs list for an export refused (web/API.md's GET /result row, README.md's
+// "Rig integration") are exactly the table's: a new refusal is documented or this fails.
+std::set<std::string> codes_in(const std::string& text, const std::string& after) {
+  std::set<std::string> codes;
+  const std::size_t start = text.find(after);
+  if (start == std::string::npos) return codes;
+  const std::size_t end = text.find(')', start + after.size());
+  const std::string list = text.substr(start + after.size(), end - start - after.size());
+  const std::regex code("`([A-Z0-9_]+)`");
+  for (auto it = std::sregex_iterator(list.begin(), list.end(), code); it != std::sregex_iterator();
+       ++it)
+    codes.insert((*it)[1]);
+  return codes;
+}
+
+// The file's text with each run of blanks and line ends as one space, as a reader sees prose.
+std::string file_text(const char* path) {
+  std::ifstream in(path);
+  std::stringstream text;
+  text << in.rdbuf();
+  return std::regex_replace(text.str(), std::regex("[ \n]+"), " ");
+}
+
+TEST(ExportRefusal, TheDocsListEveryCodeOfTheTable) {
+  std::set<std::string> table;
+  std::istringstream names(export_refusal_codes());
+  for (std::string name; std::getline(names >> std::ws, name, ',');) table.insert(name);
+  ASSERT_EQ(table.size(), 4u) << export_refusal_codes();
+  EXPECT_TRUE(table.contains(to_string(ExportRefusal::px4_limits)));
+  EXPECT_EQ(codes_in(file_text(MAGCAL_API_MD), "when the target would refuse the calibration ("),
+            table);
+  EXPECT_EQ(codes_in(file_text(MAGCAL_README_MD), "An export the target refuses ("), table);
 }
 
 TEST(ArdupilotExport, OffsetsAreMinusBInMilligaussAndTheMatrixIsKTimesTheRadius) {

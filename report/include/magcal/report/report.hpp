@@ -95,10 +95,16 @@ bool export_frame_depends_on_driver(ExportFormat format, bool external);
 // An export refused because the calibration breaks the target's limits (ArduPilot's DIA, ODI,
 // offset and field checks, a value no C float holds, a result in counts for an autopilot):
 // 422 from the daemon, exit 1 from `magcal fit`. what() says which limit and the value.
+// Its code, one per target limit: ARDUPILOT_LIMITS, PX4_LIMITS, UNITS_NOT_PHYSICAL, NOT_A_FLOAT.
+enum class ExportRefusal { ardupilot_limits, px4_limits, units_not_physical, not_a_float };
+const char* to_string(ExportRefusal code);
+// Every code, as printed: "ARDUPILOT_LIMITS, PX4_LIMITS, ..." (what web/API.md must list).
+std::string export_refusal_codes();
+
 class ExportRefused : public std::runtime_error {
  public:
-  ExportRefused(std::string code, const std::string& message)
-      : std::runtime_error(message), code_(std::move(code)) {}
+  ExportRefused(ExportRefusal code, const std::string& message)
+      : std::runtime_error(message), code_(to_string(code)) {}
   const std::string& code() const { return code_; }
 
  private:
