@@ -252,11 +252,17 @@ RotationEnd collect(DaemonClient& daemon, const RunOptions& options, const char*
       end.completed = true;
       const json stopped = json::parse(text, nullptr, false);
       if (stopped.is_object()) end.session = stopped;
+      // The stopped session's coverage, not the last poll's: samples came in until the stop,
+      // and the fit (and its coverage_min check) has them all.
+      const double at_stop =
+          stopped.is_object()
+              ? stopped.value("coverage", json::object()).value("fraction", coverage)
+              : coverage;
       // Said even with --quiet: the fit that follows has less to go on.
       std::fprintf(stderr,
-                   "magcal run: %s: the timeout (%g s) stopped the rotation with coverage at "
-                   "%.3f, short of --until-coverage %g\n",
-                   what, options.timeout_s, coverage, options.until_coverage);
+                   "magcal run: %s: the timeout (%g s) stopped the rotation with the session's "
+                   "coverage at %.3f, short of --until-coverage %g\n",
+                   what, options.timeout_s, at_stop, options.until_coverage);
       break;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(200));  // poll period of the bar
