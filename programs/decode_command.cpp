@@ -88,8 +88,10 @@ void print_decode_help() {
       "Decodes a bridge capture (FILE, or - for stdin) and prints one sample per line, 'x y z'\n"
       "in device axes; the decoder's counters go to stderr as JSON at the end, with the unit of\n"
       "the output (\"units\"). Values in uT, gauss or mG are printed to 0.00001 gauss (0.001 uT,\n"
-      "0.01 mG), below any supported chip's resolution. Exit status: 0 samples decoded, 1 none\n"
-      "decoded, 2 usage or input error (also a --units the stream cannot be converted to).\n"
+      "0.01 mG), below any supported chip's resolution. A tty whose other side hung up (EIO, a\n"
+      "closed pseudo-tty) ends the input as end of file does. Exit status: 0 samples decoded,\n"
+      "1 none decoded, 2 usage or input error (also a --units the stream cannot be converted\n"
+      "to).\n"
       "\n"
       "options:\n" +
       cli::options_help(decode_options());
@@ -250,6 +252,8 @@ int run_decode_command(int argc, char** argv) {
     }
   }
 
+  // Asked before reading: a hung-up tty fails tcgetattr too, so isatty() then says no.
+  const bool tty = isatty(fd) == 1;
   const auto decoder = protocol::make_decoder(options);
   std::vector<std::uint8_t> chunk(1 << 20);
   std::vector<protocol::Sample> samples;
@@ -276,6 +280,9 @@ int run_decode_command(int argc, char** argv) {
   for (;;) {
     const ssize_t n = ::read(fd, chunk.data(), chunk.size());
     if (n < 0 && errno == EINTR) continue;
+    // A tty reads EIO once its other side has closed (a pty's writer, a hung-up line): nothing
+    // more will come, which is the end of this input, not a failure to read it.
+    if (n < 0 && errno == EIO && tty) break;
     if (n < 0) {
       std::fprintf(stderr, "magcal decode: read '%s': %s\n", path.c_str(), std::strerror(errno));
       status = 2;

@@ -299,6 +299,33 @@ TEST_F(SimProcess, PtyStreamReadBackThroughARealTty) {
   }
 }
 
+// `magcal decode` of a pty: when magcal-sim closes its side, the tty reads EIO, and that is the
+// end of the input as end of file is: every frame decoded, exit 0, no read error said.
+TEST_F(SimProcess, DecodeOfAPtyWhoseWriterClosedEndsAsAtEndOfFile) {
+  SpawnOptions sim_io;
+  sim_io.stdout_to_pipe = true;
+  const Child sim = spawn({kSim, "--pty", "--rate", "0", "--count", "300", "--seed", "3",
+                           "--samples-out", path("sent.txt")},
+                          sim_io);
+  const std::string slave = read_first_line(sim.stdout_pipe);
+  ASSERT_EQ(slave.rfind("/dev/pts/", 0), 0u) << slave;
+  SpawnOptions io;
+  io.stdout_path = path("decoded.txt");
+  io.stderr_path = path("counters.json");
+  EXPECT_EQ(run({kMagcal, "decode", "--format", "binary", slave}, io), 0)
+      << read_text(path("counters.json"));
+  ::close(sim.stdout_pipe);
+  ASSERT_EQ(wait_for(sim), 0);
+  const auto sent = read_sent(path("sent.txt"));
+  ASSERT_EQ(sent.size(), 300u);
+  const auto decoded = read_decoded(path("decoded.txt"));
+  EXPECT_EQ(decoded.size(), 300u);
+  EXPECT_EQ(check_against_sent(decoded, sent), decoded.size());
+  const std::string counters = read_text(path("counters.json"));
+  EXPECT_EQ(counters.find("Input/output error"), std::string::npos) << counters;
+  EXPECT_NE(counters.find("\"frames_ok\": 300"), std::string::npos) << counters;
+}
+
 TEST_F(SimProcess, SigtermStopsCleanlyAndSamplesMatchWhatWasWritten) {
   const Child sim = spawn({kSim, "--rate", "200", "--format", "ascii", "--output",
                            path("capture.txt"), "--samples-out", path("sent.txt")});
