@@ -32,6 +32,17 @@ struct DaemonVerifyOptions {
 constexpr const char* kUsageLine =
     "usage: magcal verify --daemon URL --calibration ID|latest [--session ID] [options]";
 
+// An option of `magcal verify` FILE that says how to read the file: with --daemon, magcald
+// reads its own samples, so it is named as misplaced rather than unknown.
+template <const char* name>
+void files_only(DaemonVerifyOptions&, const std::string&) {
+  throw cli::UsageError(std::string("--") + name + " applies to files only, not with --daemon");
+}
+constexpr char kUnits[] = "units";
+constexpr char kInputUnits[] = "input-units";
+constexpr char kColumns[] = "columns";
+constexpr char kSkipBad[] = "skip-bad";
+
 // Every option of `magcal verify --daemon`: the parser and --help both come from this table.
 const std::vector<cli::Option<DaemonVerifyOptions>>& daemon_verify_options() {
   using O = DaemonVerifyOptions;
@@ -50,6 +61,10 @@ const std::vector<cli::Option<DaemonVerifyOptions>>& daemon_verify_options() {
       {{"accept", "FILE|k=v,...", "magcald's configured limits",
         "acceptance limits overriding magcald's, as `magcal fit --accept`"},
        [](O& o, V v) { o.accept = accept_argument(v); }},
+      {{kUnits, "U", "", "files only (magcal verify FILE): not with --daemon"}, files_only<kUnits>},
+      {{kInputUnits, "U", "", "files only: not with --daemon"}, files_only<kInputUnits>},
+      {{kColumns, "a,b,c", "", "files only: not with --daemon"}, files_only<kColumns>},
+      {{kSkipBad, "", "", "files only: not with --daemon"}, files_only<kSkipBad>},
       {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
   };
   return table;
