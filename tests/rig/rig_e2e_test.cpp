@@ -657,7 +657,7 @@ TEST_F(Rig, MagcalRunWritesTheExportOnlyForAPassAndWithTheExportOptions) {
           dir_.path());
   EXPECT_EQ(failed.exit_code, 3) << failed.err;
   EXPECT_NE(failed.err.find("radius_std_max"), std::string::npos) << failed.err;
-  EXPECT_NE(failed.err.find("not written (the run did not pass); the file there is an earlier"),
+  EXPECT_NE(failed.err.find("not written (the unit did not pass); the file there is an earlier"),
             std::string::npos)
       << failed.err;
   EXPECT_EQ(read_text(exported), "an earlier unit's\n");
@@ -683,7 +683,8 @@ TEST_F(Rig, MagcalRunWritesTheExportOnlyForAPassAndWithTheExportOptions) {
 }
 
 // An export the target refuses (a result in counts for ArduPilot) is exit 1, as `magcal fit
-// --format ardupilot`, with the daemon's code on stderr and the fit on stdout.
+// --format ardupilot`, with the daemon's code on stderr and the fit on stdout; --output is not
+// written for that reason, which stderr says, not that the run failed.
 TEST_F(Rig, MagcalRunSaysWhyTheDaemonRefusedTheExport) {
   DaemonConfig c;
   c.args = {"--device", "sim:rate=500,seed=44", "--units", "counts", "--config", config().string()};
@@ -696,6 +697,9 @@ TEST_F(Rig, MagcalRunSaysWhyTheDaemonRefusedTheExport) {
                      dir_.path());
   EXPECT_EQ(r.exit_code, 1) << r.err;
   EXPECT_NE(r.err.find("export refused (UNITS_NOT_PHYSICAL: "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(exported.string() + " not written (the export was refused)"),
+            std::string::npos)
+      << r.err;
   EXPECT_EQ(json::parse(r.out)["units"], "counts");
   EXPECT_FALSE(fs::exists(exported));
 }
@@ -737,4 +741,64 @@ TEST_F(Rig, MagcalRunReadsTheTokenFileAsMagcaldDoes) {
   EXPECT_NE(refused.err.find("writable by group or others (mode 0620)"), std::string::npos)
       << refused.err;
   EXPECT_EQ(daemon.get("/sessions").json()["sessions"].size(), 1u);  // the refused one sent none
+}
+
+// Without --driver the export is in the frame of the daemon's chip, as --help says: a
+// qmc5883l daemon's px4 export names the qmc5883l driver's axes.
+TEST_F(Rig, MagcalRunExportsInTheDaemonsChipsFrameAsItsHelpSays) {
+  const auto help = run({MAGCAL_PATH, "run", "--help"}, dir_.path());
+  ASSERT_EQ(help.exit_code, 0);
+  EXPECT_NE(help.out.find("(default: the daemon's chip, else hmc5883l)"), std::string::npos)
+      << help.out;
+  DaemonConfig c;
+  c.args = {"--device", "sim:rate=500,seed=45", "--chip", "qmc5883l",
+            "--config", config().string()};
+  DaemonProcess daemon(c);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  const fs::path exported = dir_.path() / "unit.px4";
+  const auto r = run(rig_run(daemon, {"--until-coverage", "0.8", "--timeout", "60", "--quiet",
+                                      "--export", "px4", "--output", exported.string()}),
+                     dir_.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(read_text(exported).find("# Frame: the qmc5883l driver's"), std::string::npos)
+      << read_text(exported);
+}
+
+// A rotation the timeout cuts short says the session's coverage at the stop: the figure the
+// fit's coverage_min check then reads, not an older poll's.
+TEST_F(Rig, MagcalRunSaysTheCoverageTheTimeoutStoppedAtAsTheFitSeesIt) {
+  auto daemon = rig_daemon("sim:rate=500,seed=23,cap=70", config());
+  const auto r = run(rig_run(*daemon, {"--until-coverage", "0.95", "--timeout", "3", "--quiet",
+                                       "--fit-body", R"({"acceptance": {"coverage_min": 0.95}})"}),
+                     dir_.path());
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  const std::string said = "stopped the rotation with the session's coverage at ";
+  const std::size_t at = r.err.find(said);
+  ASSERT_NE(at, std::string::npos) << r.err;
+  const double stopped_at = std::stod(r.err.substr(at + said.size()));
+  const json result = json::parse(r.out);
+  EXPECT_NEAR(stopped_at, result["coverage"]["fraction"].get<double>(), 0.0005) << r.err;
+  EXPECT_NEAR(stopped_at,
+              daemon->get("/sessions").json()["sessions"][0]["coverage"]["fraction"].get<double>(),
+              0.0005);
+}
+
+// The options that say how to read a FILE are named as such with --daemon, not as unknown:
+// magcald reads its own samples.
+TEST_F(Rig, MagcalVerifyWithDaemonSaysTheFileOptionsApplyToFilesOnly) {
+  const std::vector<std::vector<std::string>> cases = {
+      {"--units", "gauss"}, {"--input-units", "mG"}, {"--columns", "1,2,3"}, {"--skip-bad"}};
+  for (const auto& option : cases) {
+    SCOPED_TRACE(option[0]);
+    std::vector<std::string> args = {MAGCAL_PATH,          "verify",        "--daemon",
+                                     "http://127.0.0.1:1", "--calibration", "latest"};
+    args.insert(args.end(), option.begin(), option.end());
+    const auto r = run(args, dir_.path());
+    EXPECT_EQ(r.exit_code, 2);
+    EXPECT_NE(r.err.find(option[0] + " applies to files only, not with --daemon"),
+              std::string::npos)
+        << r.err;
+    EXPECT_EQ(r.err.find("unknown option"), std::string::npos) << r.err;
+  }
 }
