@@ -151,7 +151,9 @@ const std::vector<cli::Option<RunOptions>>& run_options() {
         {{"quiet", "", "", "no progress"}, [](O& o, V) { o.quiet = true; }},
         {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
     };
-    const std::vector<cli::Option<O>> exports = export_option_rows<O, export_of>();
+    // The daemon's export takes the chip its fit names, its device's, when no driver is given.
+    static const std::string driver_default = driver_default_text("the daemon's chip");
+    const std::vector<cli::Option<O>> exports = export_option_rows<O, export_of>(driver_default);
     const auto at = std::find_if(rows.begin(), rows.end(),
                                  [](const cli::Option<O>& row) { return row.name == "output"; });
     rows.insert(at, exports.begin(), exports.end());
@@ -252,11 +254,17 @@ RotationEnd collect(DaemonClient& daemon, const RunOptions& options, const char*
       end.completed = true;
       const json stopped = json::parse(text, nullptr, false);
       if (stopped.is_object()) end.session = stopped;
+      // The stopped session's coverage, not the last poll's: samples came in until the stop,
+      // and the fit (and its coverage_min check) has them all.
+      const double at_stop =
+          stopped.is_object()
+              ? stopped.value("coverage", json::object()).value("fraction", coverage)
+              : coverage;
       // Said even with --quiet: the fit that follows has less to go on.
       std::fprintf(stderr,
-                   "magcal run: %s: the timeout (%g s) stopped the rotation with coverage at "
-                   "%.3f, short of --until-coverage %g\n",
-                   what, options.timeout_s, coverage, options.until_coverage);
+                   "magcal run: %s: the timeout (%g s) stopped the rotation with the session's "
+                   "coverage at %.3f, short of --until-coverage %g\n",
+                   what, options.timeout_s, at_stop, options.until_coverage);
       break;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(200));  // poll period of the bar
@@ -284,6 +292,7 @@ struct Attempt {
   int exit_code = 0;  // 0 pass, 3 fail, 1 not completed, could not fit or verify, export refused
   json reply;         // the result, verification or refusal JSON
   std::string export_text;  // with --export: the export of the result
+  std::string why_not;      // when it did not pass, for "--output not written (...)"
   // Set when no new rotation can change the outcome (a refusal of the setup, not the samples):
   // --until-pass ends here.
   std::optional<std::string> final_reason;
@@ -317,12 +326,13 @@ bool report_acceptance(const json& reply, const json& fit) {
 // Failure{2} for an error (which no new attempt mends).
 Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
   const RotationEnd first = collect(daemon, options, "rotation 1");
-  if (!first.completed) return {1, not_completed(first), {}, {}};
+  if (!first.completed)
+    return {1, not_completed(first), {}, "the rotation was not completed", std::nullopt};
   int status = 0;
   const json fit = daemon.request_json("POST", "/fit", options.fit_body, &status);
   if (status == 422) {
     std::fprintf(stderr, "magcal run: cannot calibrate: %s\n", error_text(fit).c_str());
-    return {1, fit, {}, {}};
+    return {1, fit, {}, "the fit was refused", std::nullopt};
   }
   if (status != 200) throw Failure{2, "POST /fit: " + error_text(fit)};
   // POST /fit fits the daemon's current session: one another client started after this
@@ -333,7 +343,7 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
     replaced.why = "another client's session " + fit.value("session_id", "?") +
                    " was the daemon's current one when this run fitted";
     std::fprintf(stderr, "magcal run: %s\n", replaced.why.c_str());
-    return {1, not_completed(replaced), {}, {}};
+    return {1, not_completed(replaced), {}, "another client's session was fitted", std::nullopt};
   }
   Attempt attempt;
   attempt.reply = fit;
@@ -347,7 +357,7 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
       const json refusal = json::parse(text, nullptr, false);
       const std::string why = refusal.is_discarded() ? text : error_text(refusal);
       std::fprintf(stderr, "magcal run: export refused (%s)\n", why.c_str());
-      Attempt refused{1, fit, {}, std::nullopt};
+      Attempt refused{1, fit, {}, "the export was refused", std::nullopt};
       // A code this client does not know is taken as sample-dependent: turning again costs
       // time, never a wrong pass.
       const std::string refusal_code =
@@ -369,7 +379,12 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
   }
   if (options.verify) {
     const RotationEnd second = collect(daemon, options, "rotation 2 (verification)");
-    if (!second.completed) return {1, not_completed(second), {}, {}};
+    if (!second.completed)
+      return {1,
+              not_completed(second),
+              {},
+              "the verification rotation was not completed",
+              std::nullopt};
     // This rotation's calibration on the second rotation's samples: "latest" would take a fit
     // another client made meanwhile, even one of the second rotation itself.
     json body = {{"calibration", rotation}, {"session", second.session.value("id", "")}};
@@ -378,11 +393,12 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
     attempt.reply = daemon.request_json("POST", "/verify", body, &status);
     if (status == 422) {
       std::fprintf(stderr, "magcal run: cannot verify: %s\n", error_text(attempt.reply).c_str());
-      return {1, attempt.reply, {}, {}};
+      return {1, attempt.reply, {}, "the verification was refused", std::nullopt};
     }
     if (status != 200) throw Failure{2, "POST /verify: " + error_text(attempt.reply)};
   }
   attempt.exit_code = report_acceptance(attempt.reply, fit) ? 0 : 3;
+  if (attempt.exit_code != 0) attempt.why_not = "the unit did not pass";
   return attempt;
 }
 
@@ -460,8 +476,8 @@ int run(int argc, char** argv) {
       write_whole(*options.output, last.export_text);
     } else {
       std::error_code error;
-      std::fprintf(stderr, "magcal run: %s not written (the run did not pass)%s\n",
-                   options.output->c_str(),
+      std::fprintf(stderr, "magcal run: %s not written (%s)%s\n", options.output->c_str(),
+                   last.why_not.c_str(),
                    std::filesystem::exists(*options.output, error)
                        ? "; the file there is an earlier one, left as it was"
                        : "");

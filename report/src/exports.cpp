@@ -325,7 +325,7 @@ Driver driver_for(const ExportOptions& options, const json& result) {
   if (result.contains("chip") && result.at("chip").is_string()) {
     if (auto chip = parse_driver(result.at("chip").get<std::string>())) return *chip;
   }
-  return Driver::hmc5883l;
+  return kDefaultDriver;
 }
 
 std::string form_note(const StoredCalibration& cal, const PhysicalCalibration& p,
@@ -558,6 +558,22 @@ std::string driver_names() {
   return names;
 }
 
+bool export_frame_depends_on_driver(ExportFormat format, bool external) {
+  const auto frame = [format, external](const DriverFacts& row) -> const Eigen::Matrix3d* {
+    if (format == ExportFormat::ardupilot) return &row.ardupilot_axes;
+    if (format == ExportFormat::px4) return external ? &row.px4_external : &row.px4_internal;
+    return nullptr;  // json and c are in the datasheet's axes
+  };
+  const Eigen::Matrix3d* first = frame(driver_table()[0]);
+  if (first == nullptr) return false;
+  return std::any_of(driver_table().begin(), driver_table().end(),
+                     [&](const DriverFacts& row) { return *frame(row) != *first; });
+}
+
+// The values "external" takes (magcald's ?external=; `--external` sets "true").
+constexpr EnumName<bool> kExternalNames[] = {
+    {true, "true"}, {false, "false"}, {true, "1"}, {false, "0"}};
+
 bool set_export_option(ExportOptions& options, const std::string& name, const std::string& value) {
   if (name == "driver") {
     const auto driver = parse_driver(value);
@@ -565,9 +581,14 @@ bool set_export_option(ExportOptions& options, const std::string& name, const st
       throw std::invalid_argument("driver '" + value + "' is not one of " + driver_names());
     options.driver = driver;
   } else if (name == "external") {
-    if (value != "true" && value != "false" && value != "1" && value != "0")
-      throw std::invalid_argument("external '" + value + "' is not one of true, false");
-    options.external = value == "true" || value == "1";
+    const auto external = parse_name(kExternalNames, value);
+    if (!external) {
+      std::string taken;  // every spelling, the aliases too: the error lists what parses
+      for (const EnumName<bool>& row : kExternalNames)
+        taken += (taken.empty() ? "" : ", ") + std::string(row.name);
+      throw std::invalid_argument("external '" + value + "' is not one of " + taken);
+    }
+    options.external = *external;
   } else if (name == "orient") {
     // At most 3 digits: no sign, no spaces, nothing std::stoi would wrap.
     const bool digits = !value.empty() && value.size() <= 3 &&
@@ -658,6 +679,13 @@ std::string export_refusal_names(bool depends) {
   std::string out;
   for (const ExportRefusalRow& row : kExportRefusals)
     if (row.depends_on_samples == depends) out += (out.empty() ? "" : ", ") + std::string(row.code);
+  return out;
+}
+
+std::string export_refusal_codes() {
+  std::string out;
+  for (const ExportRefusalRow& row : kExportRefusals)
+    out += (out.empty() ? "" : ", ") + std::string(row.code);
   return out;
 }
 
