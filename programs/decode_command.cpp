@@ -191,8 +191,7 @@ std::variant<OutputUnits, std::string> output_units_for(const DecodeCommandOptio
                                                         protocol::Format format) {
   const protocol::DecoderOptions& options = command.decoder;
   if (format == protocol::Format::motioncal) {
-    if (!command.units)
-      return OutputUnits{protocol::Units::microtesla, kMotionCalRawPerMicrotesla};
+    if (!command.units) return OutputUnits{protocol::Units::microtesla, kMotionCalRawPerMicrotesla};
     if (auto refusal = protocol::units_refusal(options, format)) return *refusal;
   }
   if (format == protocol::Format::ascii && command.units && *command.units != options.text_units &&
