@@ -396,10 +396,11 @@ Reply DaemonService::samples(std::size_t from) {
   // The rows are those the session held when the request came; a collecting session's later
   // samples are for the next request, from X-Magcal-Samples-Next on.
   const std::size_t end = extent->samples;
-  // The header names the unit: "x_uT,y_uT,z_uT", as the stored samples.csv does. A comment
-  // line before it names the chip, so an offline export of the file writes its frame.
+  // The header names the session's unit, "x_uT,y_uT,z_uT", as its samples.csv does: a session
+  // stored under another --units keeps its own. A comment line before it names the chip, so an
+  // offline export of the file writes its frame.
   std::string header = (extent->chip.empty() ? "" : input::chip_comment_line(extent->chip)) +
-                       axis_columns_header(device_.sample_units()) + "\n";
+                       storage::samples_header(extent->units);
   Reply reply;
   reply.content_type = "text/csv; charset=utf-8";
   reply.headers = {{"X-Magcal-Session", extent->session_id},

@@ -365,7 +365,7 @@ std::optional<SessionStore::SampleExtent> SessionStore::sample_extent() {
   std::lock_guard lock(mutex_);
   const Stored* s = current_locked();
   if (s == nullptr) return std::nullopt;
-  return SampleExtent{s->id, s->samples.size(), s->chip};
+  return SampleExtent{s->id, s->samples.size(), s->chip, s->units};
 }
 
 std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,

@@ -109,7 +109,8 @@ class SessionStore {
   struct SampleExtent {
     std::string session_id;
     std::size_t samples = 0;
-    std::string chip;  // the samples' chip at the session's start, empty for older sessions
+    std::string chip;   // the samples' chip at the session's start, empty for older sessions
+    std::string units;  // the unit the session's samples are stored in, empty for older ones
   };
   std::optional<SampleExtent> sample_extent();
   // The samples of session `id`: from memory for the newest session, else read from its

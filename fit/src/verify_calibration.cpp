@@ -26,7 +26,7 @@ std::optional<FieldMismatch> field_mismatch(const SphereFit& sphere, const Resid
     return r <= kFieldMismatchFactor && r >= 1 / kFieldMismatchFactor;
   };
   if (within(ratio) && (!sphere_determined || within(radius_ratio))) return std::nullopt;
-  return FieldMismatch{ratio, radius_ratio, kFieldMismatchFactor, target_field};
+  return FieldMismatch{ratio, radius_ratio, kFieldMismatchFactor, target_field, sphere_determined};
 }
 
 bool sphere_is_determined(const SphereFit& sphere, const Coverage& around_center) {

@@ -72,11 +72,19 @@ std::string field_mismatch_message(const fit::FieldMismatch& mismatch, Unit cali
                                ? std::string("its unit is not recorded")
                                : std::string("it is in ") + to_string(calibration_units);
   char text[320];
-  std::snprintf(text, sizeof text,
-                "the calibrated samples lie on a sphere of %.4g times the calibration's target "
-                "field %g, at a mean distance of %.4g times it from the origin: the samples are "
-                "most likely in another unit than the calibration (%s)",
-                mismatch.radius_ratio, mismatch.target_field, mismatch.ratio, unit.c_str());
+  if (mismatch.radius_judged) {
+    std::snprintf(text, sizeof text,
+                  "the calibrated samples lie on a sphere of %.4g times the calibration's target "
+                  "field %g, at a mean distance of %.4g times it from the origin: the samples are "
+                  "most likely in another unit than the calibration (%s)",
+                  mismatch.radius_ratio, mismatch.target_field, mismatch.ratio, unit.c_str());
+  } else {  // held still or turned a little: their sphere says nothing, their distance does
+    std::snprintf(text, sizeof text,
+                  "the calibrated samples lie at a mean distance of %.4g times the "
+                  "calibration's target field %g from the origin: the samples are most likely "
+                  "in another unit than the calibration (%s)",
+                  mismatch.ratio, mismatch.target_field, unit.c_str());
+  }
   return text;
 }
 

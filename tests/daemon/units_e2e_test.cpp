@@ -464,6 +464,36 @@ TEST(DaemonUnits, TheStoredSamplesFileNamesItsUnitAndOldFilesStillLoad) {
   EXPECT_EQ(read_text(file), text);
 }
 
+// A session keeps its unit when magcald restarts with another --units: /samples names the
+// unit its rows are in (the session's, as its samples.csv), not the daemon's new one.
+TEST(DaemonUnits, SamplesOfASessionStoredUnderAnotherUnitsNameTheSessionsUnit) {
+  TempDir state("magcal-units-restart");
+  PtyPair pty;
+  DaemonConfig first;
+  first.args = {"--device", pty.slave_path()};
+  first.state_dir = state.path();
+  auto daemon = std::make_unique<DaemonProcess>(first);
+  start_healthy(*daemon);
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  pty.write(frames(2, 300, 9));
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 300; }, 20s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const std::string before = daemon->get("/samples").body;
+  daemon->send_signal(SIGTERM);  // a clean stop writes everything
+  const auto status = daemon->wait_exit(10s);
+  ASSERT_TRUE(status);
+  ASSERT_EQ(exit_code(*status), 0) << daemon->log_text();
+
+  DaemonConfig second = first;
+  second.args.insert(second.args.end(), {"--units", "gauss"});
+  daemon = std::make_unique<DaemonProcess>(second);
+  start_healthy(*daemon);
+  EXPECT_EQ(daemon->status()["units"], "gauss");
+  const std::string after = daemon->get("/samples").body;
+  EXPECT_NE(after.find("\nx_uT,y_uT,z_uT\n"), std::string::npos) << after.substr(0, 60);
+  EXPECT_EQ(after, before);
+}
+
 namespace {
 
 // The line of an export that names its frame ("# Frame: the qmc5883l driver's ...").

@@ -36,7 +36,8 @@ struct FieldMismatch {
   double ratio = 1;         // mean calibrated radius (distance from the origin) / target field
   double radius_ratio = 1;  // radius of the calibrated samples' sphere / target field
   double limit = kFieldMismatchFactor;
-  double target_field = 1;  // the calibration's, in its unit
+  double target_field = 1;     // the calibration's, in its unit
+  bool radius_judged = false;  // the sphere was determined, so radius_ratio was judged
 };
 
 struct Verification {
@@ -80,8 +81,8 @@ std::optional<FieldMismatch> field_mismatch(const SphereFit& sphere, const Resid
                                             double target_field, bool sphere_determined);
 
 // Applies C = K (m - b) to every sample and judges the result (field_mismatch included). Never
-// throws for bad data and
-// never returns NaN: non-finite K, b or samples, or a sphere that cannot be fitted, refuse.
+// throws for bad data and never returns NaN: non-finite K, b or samples, or a sphere that
+// cannot be fitted, refuse.
 VerificationOutcome verify_calibration(const std::vector<Eigen::Vector3d>& samples,
                                        const Eigen::Matrix3d& K, const Eigen::Vector3d& b,
                                        double target_field);
