@@ -51,7 +51,10 @@ Reading verification_center(const json& result) {
 // How many µT one of the result's units is: a limit in µT keeps its meaning whatever unit the
 // result was fitted in. A value with a reason for counts or an unknown unit.
 Reading ut_per_result_unit(const json& result) {
-  const std::string name = result.value("units", std::string("unknown"));
+  // Read through find (json::value draws a false -Wnull-dereference from GCC 12 at -O2 here).
+  const json* units = find(result, {"units"});
+  const std::string name =
+      units != nullptr && units->is_string() ? units->get<std::string>() : std::string("unknown");
   const std::optional<Unit> unit = parse_unit(name);
   const std::optional<double> factor =
       unit ? conversion_factor(*unit, Unit::microtesla) : std::nullopt;
