@@ -18,6 +18,7 @@ target_link_libraries(magcal_file_samples PUBLIC magcal_input magcal_fit magcal_
   PRIVATE magcal_warnings)
 
 add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp verify_command.cpp
+  verify_options.cpp
   accept_option.cpp client_exec.cpp)
 target_link_libraries(magcal PRIVATE magcal_report magcal_input magcal_fit magcal_protocol
   magcal_file_samples magcal_warnings)
@@ -28,7 +29,7 @@ target_compile_definitions(magcal PRIVATE MAGCAL_CLIENT_FROM_BINDIR="${MAGCAL_CL
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MAGCAL_TOOLS_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 add_executable(magcal-client client_main.cpp run_command.cpp verify_daemon_command.cpp
-  daemon_client.cpp accept_option.cpp)
+  daemon_client.cpp accept_option.cpp verify_options.cpp)
 target_link_libraries(magcal-client PRIVATE magcal_cli magcal_version magcal_input)
 target_link_libraries(magcal-client PRIVATE magcal_report magcal_warnings
   PkgConfig::MAGCAL_TOOLS_HTTPLIB Threads::Threads)

@@ -25,6 +25,7 @@
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 #include "units_option.hpp"
+#include "verify_options.hpp"
 
 namespace magcal::programs {
 namespace {
@@ -49,72 +50,13 @@ constexpr const char* kVerifyAbout =
     "limits, overridden by --accept; the same exit statuses (3 also for its own limits), 4\n"
     "when its reply has \"field_mismatch\" (the same check, on the session's samples).\n";
 
-struct VerifyOptions {
-  std::string calibration;
-  std::optional<report::AcceptanceLimits> accept;
-  input::SampleFileOptions file;
-  report::Units units = report::Units::unknown;  // of the samples in FILE, as given
-  std::string input;
-  bool help = false;
-};
-
-[[noreturn]] void needs_daemon(const char* option) {
-  throw cli::UsageError(std::string("--") + option + " needs --daemon");
-}
-
-report::Units& units_of(VerifyOptions& options) {
-  return options.units;
-}
-
-// Every option of `magcal verify`: the parser and --help both come from this table. --daemon
-// and what goes with it are served by magcal-client (magcal_main.cpp hands a command line with
-// --daemon over to it), listed here so that one --help names them all.
-const std::vector<cli::Option<VerifyOptions>>& verify_options() {
-  using O = VerifyOptions;
-  using V = const std::string&;
-  // The rows up to --skip-bad, the --units pair shared with `magcal fit`, then the rest.
-  static const std::vector<cli::Option<O>> table = [] {
-    std::vector<cli::Option<O>> rows = {
-        {{"calibration", "F", "", "the result JSON holding the calibration (required)"},
-         [](O& o, V v) {
-           if (v.empty()) throw std::invalid_argument("is not a file name");
-           o.calibration = v;
-         }},
-        {{"accept", "FILE|k=v,...", "", "acceptance limits, as `magcal fit --accept`"},
-         [](O& o, V v) { o.accept = accept_argument(v); }},
-        {{"columns", "a,b,c", "", "the three columns holding x,y,z (as `magcal fit`)"},
-         [](O& o, V v) {
-           try {
-             o.file.columns = input::parse_column_list(v);
-           } catch (const std::invalid_argument& error) {
-             throw cli::UsageError(error.what());
-           }
-         }},
-        {{"skip-bad", "", "", "skip malformed lines instead of failing"},
-         [](O& o, V) { o.file.skip_bad = true; }},
-        {{"daemon", "URL", "",
-          "ask magcald (e.g. http://127.0.0.1:8750) instead of reading a FILE"},
-         [](O&, V) { throw cli::UsageError("--daemon is served by magcal-client"); }},
-        {{"session", "ID", "", "with --daemon: the session whose samples are verified"},
-         [](O&, V) { needs_daemon("session"); }},
-        {{"token-file", "F", "", "with --daemon: bearer token, first line of F"},
-         [](O&, V) { needs_daemon("token-file"); }},
-        {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
-    };
-    const std::vector<cli::Option<O>> units = units_option_rows<O, units_of>(
-        "unit of the samples in FILE: counts, uT, gauss or mG. uT, gauss and mG are converted "
-        "to the calibration's unit; a unit that cannot be is an error");
-    const auto at = std::find_if(rows.begin(), rows.end(),
-                                 [](const cli::Option<O>& row) { return row.name == "daemon"; });
-    rows.insert(at, units.begin(), units.end());
-    return rows;
-  }();
-  return table;
-}
-
 VerifyOptions parse_arguments(int argc, char** argv) {
   VerifyOptions options;
-  const std::vector<std::string> operands = cli::parse(verify_options(), argc, argv, options);
+  const cli::Tokens tokens = cli::tokenize(
+      std::vector<std::string>(argv + (argc > 0 ? 1 : 0), argv + argc), verify_option_rows());
+  for (const cli::Given& given : tokens.given)
+    cli::apply(verify_options()[given.row], given.value, options);
+  const std::vector<std::string>& operands = tokens.operands;
   if (options.help) return options;
   if (operands.size() > 1) throw cli::UsageError("more than one input file");
   if (options.calibration.empty()) throw cli::UsageError("--calibration RESULT.json is required");
@@ -152,7 +94,7 @@ int run(int argc, char** argv) {
   const VerifyOptions options = parse_arguments(argc, argv);
   if (options.help) {
     std::fputs((std::string(kVerifyUsageLine) + "\n\n" + kVerifyAbout + "\noptions:\n" +
-                cli::options_help(verify_options()))
+                cli::options_help(verify_option_rows()))
                    .c_str(),
                stdout);
     return 0;

@@ -4,6 +4,7 @@
 // Exit status as `magcal verify`: 0 verified (passed), 1 cannot verify, 2 usage or a request
 // refused, 3 fails its limits, 4 the reply has "field_mismatch" (the calibrated field is not the
 // calibration's: the session's samples are most likely in another unit than it).
+#include <algorithm>
 #include <cstdio>
 #include <optional>
 #include <string>
@@ -16,6 +17,7 @@
 #include "magcal/cli/daemon_rows.hpp"
 #include "magcal/cli/option_table.hpp"
 #include "magcal/report/acceptance.hpp"
+#include "verify_options.hpp"
 
 namespace magcal::programs {
 namespace {
@@ -29,19 +31,10 @@ struct DaemonVerifyOptions {
   bool help = false;
 };
 
+constexpr char kFilesOnly[] = "files only (magcal verify FILE): not with --daemon";
+
 constexpr const char* kUsageLine =
     "usage: magcal verify --daemon URL --calibration ID|latest [--session ID] [options]";
-
-// An option of `magcal verify` FILE that says how to read the file: with --daemon, magcald
-// reads its own samples, so it is named as misplaced rather than unknown.
-template <const char* name>
-void files_only(DaemonVerifyOptions&, const std::string&) {
-  throw cli::UsageError(std::string("--") + name + " applies to files only, not with --daemon");
-}
-constexpr char kUnits[] = "units";
-constexpr char kInputUnits[] = "input-units";
-constexpr char kColumns[] = "columns";
-constexpr char kSkipBad[] = "skip-bad";
 
 // Every option of `magcal verify --daemon`: the parser and --help both come from this table.
 const std::vector<cli::Option<DaemonVerifyOptions>>& daemon_verify_options() {
@@ -61,19 +54,53 @@ const std::vector<cli::Option<DaemonVerifyOptions>>& daemon_verify_options() {
       {{"accept", "FILE|k=v,...", "magcald's configured limits",
         "acceptance limits overriding magcald's, as `magcal fit --accept`"},
        [](O& o, V v) { o.accept = accept_argument(v); }},
-      {{kUnits, "U", "", "files only (magcal verify FILE): not with --daemon"}, files_only<kUnits>},
-      {{kInputUnits, "U", "", "files only: not with --daemon"}, files_only<kInputUnits>},
-      {{kColumns, "a,b,c", "", "files only: not with --daemon"}, files_only<kColumns>},
-      {{kSkipBad, "", "", "files only: not with --daemon"}, files_only<kSkipBad>},
       {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
   };
   return table;
 }
 
+// The options of `magcal verify` FILE that say how to read it, taken from its table: with
+// --daemon, magcald reads its own samples, so they are named as misplaced rather than unknown.
+const std::vector<cli::OptionText>& file_only_options() {
+  static const std::vector<cli::OptionText> rows = [] {
+    std::vector<cli::OptionText> out;
+    for (const VerifyOption& row : verify_options())
+      if (row.reads_file) out.push_back({row.name, row.value_name, "", kFilesOnly});
+    return out;
+  }();
+  return rows;
+}
+
+// The rows the parser and --help take: --daemon's own with the files-only ones before --help.
+std::vector<const cli::OptionText*> option_rows() {
+  std::vector<const cli::OptionText*> rows = cli::rows_of(daemon_verify_options());
+  const auto help = std::find_if(rows.begin(), rows.end(),
+                                 [](const cli::OptionText* row) { return row->name == "help"; });
+  std::vector<const cli::OptionText*> files_only;
+  for (const cli::OptionText& row : file_only_options()) files_only.push_back(&row);
+  rows.insert(help, files_only.begin(), files_only.end());
+  return rows;
+}
+
+bool is_file_only(const cli::OptionText* row) {
+  const std::vector<cli::OptionText>& rows = file_only_options();
+  return std::any_of(rows.begin(), rows.end(), [&](const cli::OptionText& r) { return &r == row; });
+}
+
 DaemonVerifyOptions parse_arguments(int argc, char** argv) {
   DaemonVerifyOptions options;
-  const std::vector<std::string> operands =
-      cli::parse(daemon_verify_options(), argc, argv, options);
+  const std::vector<const cli::OptionText*> rows = option_rows();
+  const cli::Tokens tokens =
+      cli::tokenize(std::vector<std::string>(argv + (argc > 0 ? 1 : 0), argv + argc), rows);
+  for (const cli::Given& given : tokens.given) {
+    const cli::OptionText* row = rows[given.row];
+    if (is_file_only(row))
+      throw cli::UsageError("--" + std::string(row->name) +
+                            " applies to files only, not with --daemon");
+    // Any other row is one of daemon_verify_options().
+    cli::apply(*static_cast<const cli::Option<DaemonVerifyOptions>*>(row), given.value, options);
+  }
+  const std::vector<std::string>& operands = tokens.operands;
   if (options.help) return options;
   if (!operands.empty())
     throw cli::UsageError("--daemon verifies a session of magcald, not a FILE ('" + operands[0] +
@@ -96,7 +123,7 @@ int run(int argc, char** argv) {
                              "4 included: the reply has \"field_mismatch\" (the samples most "
                              "likely in another unit).\n\n"
                              "options:\n" +
-                             cli::options_help(daemon_verify_options());
+                             cli::options_help(option_rows());
     std::fputs(text.c_str(), stdout);
     return 0;
   }
