@@ -10,6 +10,7 @@
 #include <cmath>
 #include <map>
 #include <sstream>
+#include <string>
 #include <string_view>
 #include <vector>
 
@@ -65,6 +66,8 @@ struct DaemonOption : cli::Option<Options> {
 // the parser, the config file, --help and the reload all come from this table. The rows
 // without a value and "config" are the command line's only.
 const std::vector<DaemonOption>& option_table() {
+  // Help is a view: the text built from the names lives as long as the table.
+  static const std::string log_level_help = "one of " + spellings(kLogLevelNames);
   static const std::vector<DaemonOption> table = {
       {{{"device", "PATH|sim[:k=v,...]", "sim",
          "tty of the bridge (/dev/ttyUSB0, /dev/serial/by-id/..., /dev/magcal-bridge), or the "
@@ -155,10 +158,10 @@ const std::vector<DaemonOption>& option_table() {
         }},
        OnReload::applied,
        same_as<&Options::token_file>},
-      {{{"log-level", "L", "info", "error, warning, notice, info or debug"},
+      {{{"log-level", "L", "info", log_level_help},
         [](Options& o, const std::string& v) {
           const auto level = parse_name(kLogLevelNames, v);
-          if (!level) throw std::invalid_argument("expected error, warning, notice, info or debug");
+          if (!level) throw std::invalid_argument("expected one of " + spellings(kLogLevelNames));
           o.log_level = *level;
         }},
        OnReload::applied,
@@ -339,6 +342,13 @@ std::optional<OnReload> on_reload_of(const std::string& key) {
   const auto* option = find_option(key);
   if (option == nullptr) return std::nullopt;
   return option->on_reload;
+}
+
+std::vector<std::string> config_keys() {
+  std::vector<std::string> keys;
+  for (const auto& option : option_table())
+    if (option.on_reload != OnReload::never) keys.emplace_back(option.name);
+  return keys;
 }
 
 const char* usage_line() {

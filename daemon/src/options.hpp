@@ -60,6 +60,9 @@ ConfigChanges config_changes(const Options& running, const Options& fresh);
 // The option table's OnReload of a key; nullopt for no such key.
 std::optional<OnReload> on_reload_of(const std::string& key);
 
+// The config file's keys (the table's rows a reload reads), in table order.
+std::vector<std::string> config_keys();
+
 // A bad flag, key or value; the message names the flag or the file and line.
 class OptionsError : public std::runtime_error {
  public:

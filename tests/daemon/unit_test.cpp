@@ -1,6 +1,7 @@
 // magcald's pieces without a process: the config parser, the state-dir files and SessionStore's
 // reload of what a crash leaves behind. Real files in a temp dir.
 #include <gtest/gtest.h>
+#include <algorithm>
 
 #include <unistd.h>
 #include "temp_dir.hpp"
@@ -164,7 +165,7 @@ TEST(Options, ConfigFileErrorsNameFileAndLine) {
 TEST(Options, TheReadmesOnReloadColumnIsTheOptionTables) {
   // daemon/README.md's config table: "| `key` | default | on reload | meaning |".
   std::istringstream readme(read_text(MAGCAL_DAEMON_README));
-  int rows = 0;
+  std::vector<std::string> keys;
   for (std::string line; std::getline(readme, line);) {
     if (line.rfind("| `", 0) != 0) continue;
     const auto key_end = line.find("` |");
@@ -174,9 +175,13 @@ TEST(Options, TheReadmesOnReloadColumnIsTheOptionTables) {
     const auto cell_start = line.find(" | ", key_end + 2) + 3;  // after the default
     const std::string cell = line.substr(cell_start, line.find(" | ", cell_start) - cell_start);
     EXPECT_EQ(cell, *on_reload == OnReload::applied ? "applied" : "restart") << key;
-    ++rows;
+    keys.push_back(key);
   }
-  EXPECT_EQ(rows, 14);  // every config file key
+  // Every config file key of the table, each once (the README's order is its own).
+  std::vector<std::string> table_keys = config_keys();
+  std::sort(keys.begin(), keys.end());
+  std::sort(table_keys.begin(), table_keys.end());
+  EXPECT_EQ(keys, table_keys);
 }
 
 TEST(Options, AReloadNamesTheChangedKeysByWhatItDoesWithThem) {
