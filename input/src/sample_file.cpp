@@ -179,8 +179,9 @@ struct DigitRun {
 // checks no others; the fields after them are only counted. Returns the line's field count, for
 // the caller to compare with the file's first data line's, or 0, having changed nothing, on any
 // line it does not fully understand (a comment, a tag, a timestamp, an empty or unusual field,
-// exponents, '+', long numbers): that line goes the general way, so both give the same samples,
-// errors and counts. Needs kLineSlackBytes readable past the line's end.
+// exponents, '+', long numbers, separators of both kinds, "1,5 2"): that line goes the general
+// way, so both give the same samples, errors and counts. Needs kLineSlackBytes readable past the
+// line's end.
 std::size_t parse_plain_line(std::string_view line, const std::array<std::size_t, 3>& columns,
                              Eigen::Vector3d& sample) {
   static constexpr std::uint64_t kIntegerPowersOfTen[] = {1,     10,     100,     1000,
@@ -191,6 +192,8 @@ std::size_t parse_plain_line(std::string_view line, const std::array<std::size_t
   while (p != end && is_blank(*p)) ++p;
   // Not a comment, a JSON object or a tagged record ("Raw:"), which start otherwise.
   if (p == end || !(is_digit(*p) || *p == '-')) return 0;
+  bool bare_comma = false;   // a separator that is one comma, no blank: "1,5"
+  bool blanks_only = false;  // a separator without a comma: "1 5"
   for (std::size_t field = 0;; ++field) {
     const bool selected = field == columns[0] || field == columns[1] || field == columns[2];
     if (selected) {
@@ -233,6 +236,7 @@ std::size_t parse_plain_line(std::string_view line, const std::array<std::size_t
       // rest: one test of p.
       std::size_t count = field + 1;
       while (true) {
+        const char* const separator = p;
         while (p != end && is_blank(*p)) ++p;
         if (p == end) break;
         if (*p == ',') {
@@ -242,17 +246,26 @@ std::size_t parse_plain_line(std::string_view line, const std::array<std::size_t
             ++count;
             break;
           }
+          bare_comma |= p == separator + 1;
+        } else {
+          blanks_only = true;
         }
         ++count;
         while (p != end && *p != ',' && !is_blank(*p)) ++p;
       }
-      return count;
+      // Both kinds of separator: perhaps decimal commas ("1,5 2,5 3,5"), which the general path
+      // names even when the count is right.
+      return bare_comma && blanks_only ? 0 : count;
     }
     // The separator: blanks, at most one comma, blanks; the next field must start after it.
+    const char* const separator = p;
     while (p != end && is_blank(*p)) ++p;
     if (p != end && *p == ',') {
       ++p;
       while (p != end && is_blank(*p)) ++p;
+      bare_comma |= p == separator + 1;
+    } else {
+      blanks_only = true;
     }
     if (p == end || *p == ',') return 0;
   }
@@ -590,9 +603,11 @@ class SampleFileReader {
                                              decimal_commas_problem(trimmed));
     }
     // A later line with decimal commas among decimal points: named as such, not as a field
-    // count. Only a line whose field count is already wrong is looked at: good lines pay nothing.
-    if (field_count_ != 0 && fields_.size() != field_count_ && !motioncal_raw &&
-        !semicolon_separated_ && uses_decimal_commas(trimmed)) {
+    // count, nor read as wrong numbers when its count happens to be right ("1,5 2,5 3,5" in a
+    // file of six fields). The fast path leaves every such line here (parse_plain_line); one
+    // without a comma cannot be one.
+    if (field_count_ != 0 && !motioncal_raw && !semicolon_separated_ &&
+        trimmed.find(',') != std::string_view::npos && uses_decimal_commas(trimmed)) {
       skip_or_throw(line_number, decimal_commas_problem(trimmed));
       return;
     }

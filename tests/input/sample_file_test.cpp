@@ -181,8 +181,8 @@ TEST(SampleFile, ReadsADataLineAsTheFirstLineIsRead) {
       if (alone && (alone->header || alone->ignored_lines > 0)) continue;
       ++fast_candidates;
       ASSERT_EQ(alone_error, twice_error);
-      // Decimal commas are looked for on the first data line and on a later one whose field
-      // count is wrong: after another with as many fields, such a line is read as they are.
+      // Decimal commas on the first data line are the file's error even with skip_bad; on a
+      // later line they are that line's, which skip_bad skips.
       const bool decimal_commas = alone_error.find("decimal commas") != std::string::npos;
       if ((!alone || alone->samples.empty()) && !decimal_commas) {
         EXPECT_TRUE(!after_other || after_other->samples.size() == 1) << after_other_error;
@@ -364,6 +364,37 @@ TEST(SampleFile, ALaterLineWithDecimalCommasIsNamedWithItsLineNumber) {
     EXPECT_NE(std::string(error.what()).find("fields where the data lines have 3"),
               std::string::npos)
         << error.what();
+  }
+}
+
+// A later line with decimal commas whose field count happens to be the file's ("1,5 2,5 3,5" is
+// six fields, as "1 2 3 4 5 6") is named too, not read as the wrong numbers 1, 5, 2, whichever
+// separators the file has and whichever columns are read.
+TEST(SampleFile, ALaterLineWithDecimalCommasIsNamedWhenItHasTheFilesFieldCount) {
+  struct Case {
+    const char* text;
+    std::size_t line;
+  };
+  for (const Case& c :
+       {Case{"1 2 3 4 5 6\n1,5 2,5 3,5\n7 8 9 1 2 3\n", 2},
+        Case{"1,2,3,4,5,6\n1,5 2,5 3,5\n7,8,9,1,2,3\n", 2},
+        Case{"1, 2, 3, 4, 5, 6\n4, 5, 6, 7, 8, 9\n1,5 2,5 3,5\n7, 8, 9, 1, 2, 3\n", 3},
+        Case{"0.5 1 2 3 4\n-1,5\t2 3,25\n7 8 9 1 2\n", 2}}) {
+    for (const std::vector<std::string>& columns :
+         {std::vector<std::string>{}, std::vector<std::string>{"4", "5", "3"}}) {
+      SCOPED_TRACE(std::string(c.text) + (columns.empty() ? "" : " columns 4,5,3"));
+      try {
+        read(c.text, columns);
+        ADD_FAILURE() << "no error";
+      } catch (const SampleFileError& error) {
+        const std::string what = error.what();
+        EXPECT_EQ(error.line(), c.line);
+        EXPECT_NE(what.find("is written with decimal commas"), std::string::npos) << what;
+      }
+      const SampleFile skipped = read(c.text, columns, true);
+      EXPECT_EQ(skipped.skipped_lines, 1u);
+      EXPECT_EQ(skipped.samples.size(), c.line == 3 ? 3u : 2u);
+    }
   }
 }
 
