@@ -3,7 +3,9 @@
 // beyond generous functional timeouts.
 #include <sys/resource.h>
 
+#include <condition_variable>
 #include <filesystem>
+#include <mutex>
 
 #include "web_test_support.hpp"
 
@@ -189,6 +191,9 @@ TEST_F(HttpAbuseTest, IdleKeepAliveAndSlowlorisDoNotBlockStatus) {
   // than the header deadline.
   constexpr int kSlowClients = 8;
   std::atomic<bool> done{false};
+  std::atomic<int> bytes_each{0};  // sent by every slowloris client so far
+  std::mutex pace_mutex;
+  std::condition_variable pace;
   std::vector<std::unique_ptr<RawConnection>> slow;
   for (int i = 0; i < kSlowClients; ++i) {
     slow.push_back(std::make_unique<RawConnection>(server.port()));
@@ -197,10 +202,20 @@ TEST_F(HttpAbuseTest, IdleKeepAliveAndSlowlorisDoNotBlockStatus) {
     const std::string request = "GET /status HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ";
     for (std::size_t i = 0; !done && i < 40; ++i) {
       for (auto& c : slow) c->send(std::string(1, i < request.size() ? request[i] : 'z'), 100ms);
-      for (int t = 0; t < 10 && !done; ++t) std::this_thread::sleep_for(50ms);
+      ++bytes_each;
+      // The slowloris' own pace, which is the abuse: no wait for the server. Ended by `done`.
+      std::unique_lock lock(pace_mutex);
+      pace.wait_for(lock, 500ms, [&] { return done.load(); });
     }
   });
-  std::this_thread::sleep_for(700ms);  // the slowloris clients are mid-request
+  // Every connection open at the server (the 78 and the one asking) and the slowloris clients
+  // mid-request.
+  constexpr long kOpen = 50 + 20 + kSlowClients + 1;
+  ASSERT_TRUE(wait_for(
+      [&] {
+        return bytes_each >= 2 && metric(server.port(), "magcal_http_connections_open") >= kOpen;
+      },
+      10'000ms));
   std::vector<double> latencies;
   for (int i = 0; i < 10; ++i) {
     const auto start = Clock::now();
@@ -209,19 +224,24 @@ TEST_F(HttpAbuseTest, IdleKeepAliveAndSlowlorisDoNotBlockStatus) {
     const auto reply = conn.read_reply(5000ms);
     latencies.push_back(ms_since(start));
     EXPECT_EQ(reply.status, 200) << "GET /status #" << i << " not answered";
-    std::this_thread::sleep_for(200ms);
   }
+  const long cut_off_before =
+      metric(server.port(), "magcal_http_header_rejects_total{reason=\"timeout\"}");
   // Each slowloris is cut off at the header deadline with 408.
   std::vector<int> slow_status;
   for (auto& c : slow) slow_status.push_back(c->read_reply(8000ms).status);
-  done = true;
+  {
+    std::lock_guard lock(pace_mutex);
+    done = true;
+  }
+  pace.notify_all();
   slowloris.join();
   EXPECT_EQ(slow_status, std::vector<int>(kSlowClients, 408));
   std::sort(latencies.begin(), latencies.end());
   std::printf(
       "[ measured ] GET /status with 50 idle keep-alive + 20 silent + 8 slowloris, 4 workers: "
-      "median %.2f ms, max %.2f ms (10 requests)\n",
-      latencies[latencies.size() / 2], latencies.back());
+      "median %.2f ms, max %.2f ms (10 requests, %ld slowloris cut off by then)\n",
+      latencies[latencies.size() / 2], latencies.back(), cut_off_before);
   // The idle ones are still usable (they were parked, not dropped).
   idle.front()->send(request_text("GET", "/health", {}, {}, true));
   EXPECT_EQ(idle.front()->read_reply().status, 200);
@@ -258,16 +278,18 @@ TEST_F(HttpAbuseTest, SlowReaderCannotHoldAWorker) {
   // Meanwhile /status needs the only worker.
   double status_ms = 0;
   int status_code = 0;
+  std::atomic<std::size_t> received{0};
   std::thread status_client([&] {
-    std::this_thread::sleep_for(100ms);
+    // Once the reply to the slow reader is under way, its worker is the one writing it.
+    wait_for([&] { return received > 0; }, 10'000ms);
     const auto asked = Clock::now();
     RawConnection conn(server.port());
     conn.send(request_text("GET", "/status"));
     status_code = conn.read_reply(8000ms).status;
     status_ms = ms_since(asked);
   });
-  // Reads 1 KiB every 100 ms: each single write wait stays under write_timeout.
-  std::size_t received = 0;
+  // Reads 1 KiB every 100 ms: each single write wait stays under write_timeout. The pause is the
+  // slow reader's pace, which is the abuse, not a wait for the server.
   bool closed = false;
   while (!closed && ms_since(start) < 10000) {
     char chunk[1024];
@@ -290,7 +312,7 @@ TEST_F(HttpAbuseTest, SlowReaderCannotHoldAWorker) {
   std::printf(
       "[ measured ] slow reader reset after %.0f ms having read %zu of %zu bytes; "
       "/status waiting behind it answered in %.0f ms\n",
-      dropped_ms, received, size, status_ms);
+      dropped_ms, received.load(), size, status_ms);
 }
 
 TEST_F(HttpAbuseTest, ConnectionsBeyondTheLimitAreClosedAndServiceRecovers) {
@@ -298,17 +320,18 @@ TEST_F(HttpAbuseTest, ConnectionsBeyondTheLimitAreClosedAndServiceRecovers) {
   options.max_connections = 10;
   RunningServer server(service, options);
   std::vector<std::unique_ptr<RawConnection>> held;
-  for (int i = 0; i < 10; ++i) held.push_back(std::make_unique<RawConnection>(server.port()));
-  std::this_thread::sleep_for(200ms);  // accepted and parked
+  for (int i = 0; i < 10; ++i) {
+    held.push_back(std::make_unique<RawConnection>(server.port()));
+    // Its reply shows it accepted; keep-alive, it stays open, parked.
+    held.back()->send(request_text("GET", "/health", {}, {}, true));
+    ASSERT_EQ(held.back()->read_reply().status, 200);
+  }
   RawConnection extra(server.port());
   EXPECT_TRUE(extra.closed_by_server(2000ms)) << "the 11th connection was kept";
   held.clear();
-  HttpReply reply;
-  for (int attempt = 0; attempt < 50 && reply.status != 200; ++attempt) {
-    std::this_thread::sleep_for(50ms);
-    reply = http(server.port(), "GET", "/status");
-  }
-  EXPECT_EQ(reply.status, 200);
+  // Once the server has seen the closes, it serves again.
+  EXPECT_TRUE(
+      wait_for([&] { return http(server.port(), "GET", "/status").status == 200; }, 10'000ms));
 }
 
 double cpu_seconds() {
@@ -359,12 +382,8 @@ TEST_F(HttpAbuseTest, OutOfDescriptorsDoesNotSpinAndRecovers) {
   std::printf("[ measured ] out of descriptors for 1 s with connections pending: %.3f s CPU\n",
               cpu_used);
   EXPECT_LT(cpu_used, 0.1) << "the accept loop spins when out of descriptors";
-  HttpReply reply;
-  for (int attempt = 0; attempt < 50 && reply.status != 200; ++attempt) {
-    reply = http(server.port(), "GET", "/status");
-    if (reply.status != 200) std::this_thread::sleep_for(50ms);
-  }
-  EXPECT_EQ(reply.status, 200);
+  EXPECT_TRUE(
+      wait_for([&] { return http(server.port(), "GET", "/status").status == 200; }, 10'000ms));
 }
 
 TEST_F(HttpAbuseTest, StopDoesNotWaitForSlowClients) {
@@ -376,7 +395,9 @@ TEST_F(HttpAbuseTest, StopDoesNotWaitForSlowClients) {
   RawConnection body(server->port());
   body.send("POST /start HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 100\r\n\r\n{");
   RawConnection idle(server->port());
-  std::this_thread::sleep_for(300ms);
+  // All three accepted (and the one asking): a half-sent request, a body being read, an idle one.
+  ASSERT_TRUE(wait_for([&] { return metric(server->port(), "magcal_http_connections_open") >= 4; },
+                       10'000ms));
   const double stop_ms = server->stop();
   std::printf(
       "[ measured ] stop() with a half-sent request, a half-sent body and an idle "

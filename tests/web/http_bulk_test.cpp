@@ -16,17 +16,6 @@ class HttpBulkTest : public ::testing::Test {
   RecordingService service;
 };
 
-// Waits until `done()` or `timeout`; true if done.
-template <typename Done>
-bool wait_for(Done done, std::chrono::milliseconds timeout) {
-  const auto until = Clock::now() + timeout;
-  while (!done()) {
-    if (Clock::now() >= until) return false;
-    std::this_thread::sleep_for(10ms);
-  }
-  return true;
-}
-
 int bytes_waiting(int fd) {
   int n = 0;
   return ::ioctl(fd, FIONREAD, &n) == 0 ? n : 0;
@@ -36,13 +25,6 @@ double percentile(std::vector<double> values, double p) {
   std::sort(values.begin(), values.end());
   const auto rank = static_cast<std::size_t>(p * static_cast<double>(values.size() - 1) + 0.5);
   return values[std::min(rank, values.size() - 1)];
-}
-
-std::string metric_line(int port, const std::string& name) {
-  const std::string body = http(port, "GET", "/metrics").body;
-  const auto at = body.find("\n" + name + " ");
-  if (at == std::string::npos) return "<absent>";
-  return body.substr(at + 1, body.find('\n', at + 1) - at - 1);
 }
 
 TEST_F(HttpBulkTest, DownloadsNobodyReadsLeaveStatusHealthAndMetricsAnswering) {

@@ -237,6 +237,33 @@ inline HttpReply http(int port, const std::string& method, const std::string& pa
   return conn.read_reply();
 }
 
+// Waits until `done()` or `timeout`, polling every 10 ms; true if done. What is waited for is a
+// condition the server shows (a reply, a counter, a closed connection), never a time.
+template <typename Done>
+bool wait_for(Done done, std::chrono::milliseconds timeout) {
+  const auto until = Clock::now() + timeout;
+  while (!done()) {
+    if (Clock::now() >= until) return false;
+    std::this_thread::sleep_for(10ms);
+  }
+  return true;
+}
+
+// The line of GET /metrics for the sample `name` ("magcal_http_bulk_replies 2"), or "<absent>".
+inline std::string metric_line(int port, const std::string& name) {
+  const std::string body = http(port, "GET", "/metrics").body;
+  const auto at = body.find("\n" + name + " ");
+  if (at == std::string::npos) return "<absent>";
+  return body.substr(at + 1, body.find('\n', at + 1) - at - 1);
+}
+
+// The value of that sample, or -1 when it is absent (or /metrics did not answer).
+inline long metric(int port, const std::string& name) {
+  const std::string line = metric_line(port, name);
+  if (line == "<absent>") return -1;
+  return std::stol(line.substr(name.size() + 1));
+}
+
 inline Reply json_reply(int status, nlohmann::json body) {
   Reply reply;
   reply.status = status;
