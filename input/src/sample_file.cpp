@@ -58,17 +58,36 @@ std::string in_quotes(std::string_view text) {
   return out + "'";
 }
 
+// A field written in double quotes (spreadsheet and pandas exports: "-0.0969686") without them.
+std::string_view unquoted(std::string_view field) {
+  if (field.size() >= 2 && field.front() == '"' && field.back() == '"')
+    return field.substr(1, field.size() - 2);
+  return field;
+}
+
+// The end of a field starting at `pos`: the next separator, or for a quoted field the end of
+// its closing quote (so a quoted field may hold blanks and commas).
+std::size_t field_end(std::string_view line, std::size_t pos) {
+  if (line[pos] == '"') {
+    const std::size_t close = line.find('"', pos + 1);
+    if (close != std::string_view::npos) return close + 1;
+  }
+  std::size_t end = pos;
+  while (end < line.size() && line[end] != ',' && !is_blank(line[end])) ++end;
+  return end;
+}
+
 // Splits a line into fields. A separator is a run of blanks holding at most one comma, so
 // "1, 2, 3", "1 2 3" and "1,2,3" all have three fields while "1,,3" has an empty second one.
+// A field in double quotes is taken without them.
 void split_fields(std::string_view line, std::vector<std::string_view>& fields) {
   fields.clear();
   line = trim(line);
   if (line.empty()) return;
   std::size_t pos = 0;
   while (true) {
-    std::size_t end = pos;
-    while (end < line.size() && line[end] != ',' && !is_blank(line[end])) ++end;
-    fields.push_back(line.substr(pos, end - pos));
+    std::size_t end = field_end(line, pos);
+    fields.push_back(unquoted(line.substr(pos, end - pos)));
     if (end == line.size()) return;
     // Consume the separator: blanks, then at most one comma, then blanks.
     while (end < line.size() && is_blank(line[end])) ++end;
@@ -82,6 +101,35 @@ void split_fields(std::string_view line, std::vector<std::string_view>& fields) 
     }
     pos = end;
   }
+}
+
+// A header's names, split on its separator only: one with ',' (or `separator` ';', or a tab)
+// between its names keeps the blanks inside them ("Acc X", "MagX (uT)", "time stamp"); one
+// with none is split on blanks. Names are trimmed and taken out of their double quotes.
+std::vector<std::string> header_names(std::string_view line, char separator) {
+  line = trim(line);
+  if (separator != ';') {
+    if (line.find(',') != std::string_view::npos) {
+      separator = ',';
+    } else if (line.find('\t') != std::string_view::npos) {
+      separator = '\t';
+    } else {
+      std::vector<std::string_view> fields;
+      split_fields(line, fields);
+      return {fields.begin(), fields.end()};
+    }
+  }
+  std::vector<std::string> names;
+  std::size_t pos = 0;
+  bool quoted = false;
+  for (std::size_t i = 0; i <= line.size(); ++i) {
+    if (i < line.size() && line[i] == '"') quoted = !quoted;
+    if (i == line.size() || (line[i] == separator && !quoted)) {
+      names.emplace_back(unquoted(trim(line.substr(pos, i - pos))));
+      pos = i + 1;
+    }
+  }
+  return names;
 }
 
 enum class NumberKind {
@@ -337,7 +385,11 @@ constexpr std::array<const char*, 9> kOtherSensorStems{
     "a", "acc", "accel", "accelerometer", "g", "gyr", "gyro", "gyroscope", "w"};
 // Suffixes that leave the meaning alone: none, "raw" or a unit in any spelling of the unit
 // table (mx_raw, magx_ut, mag_x_gauss).
+// A unit in parentheses or brackets reads as one after a separator: "magx(ut)", "mx[mg]".
 bool is_name_suffix(std::string_view suffix) {
+  if (suffix.size() >= 2 && ((suffix.front() == '(' && suffix.back() == ')') ||
+                             (suffix.front() == '[' && suffix.back() == ']')))
+    suffix = suffix.substr(1, suffix.size() - 2);
   if (suffix.empty() || suffix == "raw") return true;
   const std::optional<Unit> unit = parse_unit(suffix);
   return unit && *unit != Unit::unknown;
@@ -356,17 +408,48 @@ bool names_axis_of(std::string_view name, int axis, const std::array<const char*
   return false;
 }
 
-// The axis and unit of a header name that gives both: magcald's "x_uT" (parse_axis_column), or
-// a magnetometer column with a unit after its last separator, "mx_uT", "mag_x_mG".
-std::optional<AxisColumn> unit_named_column(std::string_view name) {
+// A unit in parentheses or brackets closing a name, "MagX (uT)", "mag_x [uT]", "x (mG)": the
+// name before it and the unit, which reads as the "_uT" suffix does.
+std::optional<std::pair<std::string_view, Unit>> bracketed_unit(std::string_view name) {
+  name = trim(name);
+  if (name.empty() || (name.back() != ')' && name.back() != ']')) return std::nullopt;
+  const std::size_t open = name.find_last_of(name.back() == ')' ? '(' : '[');
+  if (open == std::string_view::npos) return std::nullopt;
+  const std::optional<Unit> unit = parse_unit(trim(name.substr(open + 1, name.size() - open - 2)));
+  if (!unit || *unit == Unit::unknown) return std::nullopt;
+  return std::pair{trim(name.substr(0, open)), *unit};
+}
+
+// magcald's "x_uT" (parse_axis_column), or the same axis letter with its unit in brackets,
+// "x (uT)".
+std::optional<AxisColumn> axis_unit_column(std::string_view name) {
   if (auto column = parse_axis_column(name)) return column;
-  const std::size_t cut = name.find_last_of("_.- ");
-  if (cut == std::string_view::npos) return std::nullopt;
-  const std::optional<Unit> unit = parse_unit(name.substr(cut + 1));
+  const auto bracketed = bracketed_unit(name);
+  if (!bracketed || bracketed->first.size() != 1) return std::nullopt;
+  const int letter = std::tolower(static_cast<unsigned char>(bracketed->first[0]));
+  if (letter < 'x' || letter > 'z') return std::nullopt;
+  return AxisColumn{letter - 'x', bracketed->second};
+}
+
+// The axis and unit of a header name that gives both: an axis letter with a unit
+// (axis_unit_column), or a magnetometer column with a unit after its last separator or in
+// brackets, "mx_uT", "mag_x_mG", "MagX (uT)".
+std::optional<AxisColumn> unit_named_column(std::string_view name) {
+  if (auto column = axis_unit_column(name)) return column;
+  std::string_view base;
+  std::optional<Unit> unit;
+  if (const auto bracketed = bracketed_unit(name)) {
+    base = bracketed->first;
+    unit = bracketed->second;
+  } else {
+    const std::size_t cut = name.find_last_of("_.- ");
+    if (cut == std::string_view::npos) return std::nullopt;
+    base = name.substr(0, cut);
+    unit = parse_unit(name.substr(cut + 1));
+  }
   if (!unit || *unit == Unit::unknown) return std::nullopt;
   for (int axis = 0; axis < 3; ++axis)
-    if (names_axis_of(name.substr(0, cut), axis, kMagnetometerStems))
-      return AxisColumn{axis, *unit};
+    if (names_axis_of(base, axis, kMagnetometerStems)) return AxisColumn{axis, *unit};
   return std::nullopt;
 }
 
@@ -377,31 +460,35 @@ std::optional<int> other_sensor_axis(std::string_view name) {
   return std::nullopt;
 }
 
-// The magnetometer's x, y, z columns in a header, when it names all three (the first of each).
-std::optional<std::array<std::size_t, 3>> magnetometer_columns(
-    const std::vector<std::string>& names) {
+// The first name of each axis that `names_axis` (name, axis) takes, when there are all three.
+template <typename NamesAxis>
+std::optional<std::array<std::size_t, 3>> first_of_each_axis(const std::vector<std::string>& names,
+                                                             NamesAxis names_axis) {
   std::array<std::size_t, 3> found{};
   for (int axis = 0; axis < 3; ++axis) {
-    const auto it = std::find_if(names.begin(), names.end(), [axis](const std::string& name) {
-      return is_magnetometer_name(name, axis);
-    });
+    const auto it = std::find_if(names.begin(), names.end(),
+                                 [&](const std::string& name) { return names_axis(name, axis); });
     if (it == names.end()) return std::nullopt;
     found[static_cast<std::size_t>(axis)] = static_cast<std::size_t>(it - names.begin());
   }
   return found;
 }
 
-// The columns magcald's GET /samples names by axis and unit ("x_uT"), the first of each axis.
-std::optional<std::array<std::size_t, 3>> unit_named_columns(
-    const std::vector<std::string>& names) {
-  std::array<std::optional<std::size_t>, 3> found;
-  for (std::size_t i = 0; i < names.size(); ++i) {
-    const auto column = parse_axis_column(names[i]);
-    if (column && !found[static_cast<std::size_t>(column->axis)])
-      found[static_cast<std::size_t>(column->axis)] = i;
-  }
-  if (!found[0] || !found[1] || !found[2]) return std::nullopt;
-  return std::array<std::size_t, 3>{*found[0], *found[1], *found[2]};
+// The columns a list of names gives the samples: a header's, or a JSON object's keys holding
+// numbers (one rule for both). Magnetometer names (mx, "Mag X", "MagX (uT)"), else axis letters
+// with a unit as magcald's GET /samples writes them ("x_uT", "x (uT)"), else bare axis letters
+// ("x", "y", "z", any case), so a time column before them is passed over.
+std::optional<std::array<std::size_t, 3>> named_columns(const std::vector<std::string>& names) {
+  if (auto found = first_of_each_axis(names, is_magnetometer_name)) return found;
+  if (auto found = first_of_each_axis(names, [](std::string_view name, int axis) {
+        const auto column = axis_unit_column(name);
+        return column && column->axis == axis;
+      }))
+    return found;
+  return first_of_each_axis(names, [](std::string_view name, int axis) {
+    name = trim(name);
+    return name.size() == 1 && std::tolower(static_cast<unsigned char>(name[0])) == "xyz"[axis];
+  });
 }
 
 // "key,value" ("key;value" in a ';' file): exactly one separator, with text on both sides.
@@ -560,7 +647,7 @@ class SampleFileReader {
       const auto numbers = std::count_if(fields_.begin(), fields_.end(), is_number_token);
       if (numbers == 0) {
         state_ = ReaderState::expecting_data;
-        take_header(line_number);
+        take_header(line_number, without_timestamp(trim(written)));
         return;
       }
       // A logger's metadata line before the header is one "key,value" pair ("Fs,50.00",
@@ -596,6 +683,8 @@ class SampleFileReader {
       skip_or_throw(line_number, decimal_commas_problem(trimmed));
       return;
     }
+    if (field_count_ == 0 && file_.header && !header_checked_ && !motioncal_raw)
+      check_header_width(line_number);
     if (!columns_known_ && !choose_default_columns(line_number)) {
       ++file_.skipped_lines;  // only reached with skip_bad
       return;
@@ -749,21 +838,16 @@ class SampleFileReader {
     columns_known_ = true;
   }
 
-  void take_header(std::size_t line_number) {
-    std::vector<std::string> names;
-    names.reserve(fields_.size());
-    for (std::string_view field : fields_) names.emplace_back(field);
+  // `text`: the header line as written (a ';' file's before its commas are read).
+  void take_header(std::size_t line_number, std::string_view text) {
+    const std::vector<std::string> names = header_names(text, semicolon_separated_ ? ';' : ',');
     file_.header = names;
     header_line_ = line_number;
     if (options_.columns.empty()) {
-      if (const auto columns = magnetometer_columns(names)) {
+      if (const auto columns = named_columns(names)) {
         file_.columns = *columns;
         columns_known_ = true;
-        return;
-      }
-      if (const auto columns = unit_named_columns(names)) {
-        file_.columns = *columns;
-        columns_known_ = true;
+        header_chose_columns_ = true;
         return;
       }
       // The default columns are chosen on the first data line; warn_if_other_sensor then.
@@ -788,7 +872,31 @@ class SampleFileReader {
       file_.columns[i] = static_cast<std::size_t>(found - names.begin());
     }
     columns_known_ = true;
+    header_chose_columns_ = true;
     warn_if_other_sensor();
+  }
+
+  // The header against the first data line: as many names as fields, a trailing comma on
+  // either aside. When the header's names chose the columns a mismatch leaves them unmatched
+  // to the fields: an error even with skip_bad (every line would be misread); else a warning.
+  void check_header_width(std::size_t line_number) {
+    header_checked_ = true;
+    const std::vector<std::string>& names = *file_.header;
+    std::size_t name_count = names.size();
+    std::size_t field_count = fields_.size();
+    if (name_count > 0 && names.back().empty()) --name_count;
+    if (field_count > 0 && fields_.back().empty()) --field_count;
+    if (name_count == field_count) return;
+    const std::string problem = "the header (line " + std::to_string(header_line_) + ") has " +
+                                std::to_string(names.size()) + " names but line " +
+                                std::to_string(line_number) + ", the first data line, has " +
+                                std::to_string(fields_.size()) + " fields";
+    if (header_chose_columns_) {
+      throw SampleFileError(line_number, problem +
+                                             ": its names cannot be matched to the fields; choose "
+                                             "the columns by number with --columns");
+    }
+    file_.warnings.push_back(problem);
   }
 
   // The fitted columns, when the header names them like an accelerometer's or a gyroscope's.
@@ -870,18 +978,13 @@ class SampleFileReader {
       }
       return paths;
     }
-    bool flat = true;
-    for (int axis = 0; axis < 3 && flat; ++axis) {
-      flat = false;
-      for (const auto& [key, value] : object.items()) {
-        if (is_magnetometer_name(key, axis) && value.is_number()) {
-          paths[static_cast<std::size_t>(axis)] = {key};
-          flat = true;
-          break;
-        }
-      }
+    std::vector<std::string> keys;  // the keys holding numbers, named as a header's names
+    for (const auto& [key, value] : object.items())
+      if (value.is_number()) keys.push_back(key);
+    if (const auto columns = named_columns(keys)) {
+      for (std::size_t axis = 0; axis < 3; ++axis) paths[axis] = {keys[(*columns)[axis]]};
+      return paths;
     }
-    if (flat) return paths;
     for (const char* key : {"mag", "magnetometer", "compass", "m"}) {
       if (!object.contains(key)) continue;
       const nlohmann::json& inner = object[key];
@@ -970,9 +1073,11 @@ class SampleFileReader {
   std::vector<Eigen::Vector3d> chunk_;  // with a sink: samples not yet handed on
   SampleFile file_;
   ReaderState state_ = ReaderState::expecting_first_line;
-  bool needs_header_ = false;    // some column is given by name
-  bool columns_known_ = false;   // file_.columns holds the columns to read
-  std::size_t header_line_ = 0;  // the header's line number, when there is one
+  bool needs_header_ = false;          // some column is given by name
+  bool columns_known_ = false;         // file_.columns holds the columns to read
+  bool header_chose_columns_ = false;  // the header's names picked file_.columns
+  bool header_checked_ = false;        // check_header_width ran
+  std::size_t header_line_ = 0;        // the header's line number, when there is one
   std::vector<std::string_view> fields_;
   std::optional<std::array<JsonPath, 3>> json_keys_;  // chosen on the first JSON object
   std::size_t expected_bytes_ = 0;    // the input's size, until the samples are reserved for it

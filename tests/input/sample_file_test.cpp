@@ -468,13 +468,93 @@ TEST(SampleFile, PicksTheMagnetometerColumnsByTheirNames) {
        "compass_x_raw,compass_y_raw,compass_z_raw\n1,2,3\n",
        {},
        {{1, 2, 3}}},
-      {"no magnetometer names: the first three numbers", "t,x,y,z\n0,1,2,3\n", {}, {{0, 1, 2}}},
+      {"bare axis letters pass over a time column", "t,x,y,z\n0,1,2,3\n", {}, {{1, 2, 3}}},
+      {"no axis names: the first three numbers", "t,a,b,c\n0,1,2,3\n", {}, {{0, 1, 2}}},
   };
   for (const ReadCase& c : cases) {
     const SampleFile file = read(c.text, c.columns);
     EXPECT_EQ(file.samples, c.expected) << c.legend;
     EXPECT_TRUE(file.warnings.empty()) << c.legend;
   }
+}
+
+TEST(SampleFile, SplitsAHeaderOnItsSeparatorOnlySoNamesMayHoldBlanks) {
+  const std::vector<ReadCase> cases = {
+      {"commas", "Acc X,Acc Y,Acc Z,Mag X,Mag Y,Mag Z\n1,2,3,4,5,6\n", {}, {{4, 5, 6}}},
+      {"semicolons", "Acc X;Acc Y;Acc Z;Mag X;Mag Y;Mag Z\n1;2;3;4,5;5;6\n", {}, {{4.5, 5, 6}}},
+      {"tabs", "Acc X\tAcc Y\tAcc Z\tMag X\tMag Y\tMag Z\n1\t2\t3\t4\t5\t6\n", {}, {{4, 5, 6}}},
+      {"a blank in a time column's name",
+       "time stamp,ax,ay,az,mx,my,mz\n0,1,2,3,4,5,6\n",
+       {},
+       {{4, 5, 6}}},
+      {"blanks around comma-separated names",
+       "ax, ay, az, mx, my, mz\n1, 2, 3, 4, 5, 6\n",
+       {},
+       {{4, 5, 6}}},
+      {"quoted names", "\"t\",\"Mag X\",\"Mag Y\",\"Mag Z\"\n0,4,5,6\n", {}, {{4, 5, 6}}},
+  };
+  for (const ReadCase& c : cases) {
+    const SampleFile file = read(c.text, c.columns);
+    EXPECT_EQ(file.samples, c.expected) << c.legend;
+    EXPECT_TRUE(file.warnings.empty()) << c.legend;
+  }
+  EXPECT_EQ(read("Acc X,Acc Y,Acc Z,Mag X,Mag Y,Mag Z\n1,2,3,4,5,6\n").header,
+            (std::vector<std::string>{"Acc X", "Acc Y", "Acc Z", "Mag X", "Mag Y", "Mag Z"}));
+  // Named like mag_x, in any case, with or without the blank.
+  for (const char* name : {"Mag X", "mag x", "MAG  X", "Mag X (uT)", "mag_x [uT]", "mx (G)"})
+    EXPECT_TRUE(is_magnetometer_name(name, 0)) << name;
+}
+
+TEST(SampleFile, AHeaderWithMoreOrFewerNamesThanTheDataLineHasFieldsIsNamed) {
+  // Its names chose the columns: they cannot be matched to the fields.
+  try {
+    read("t,mx,my,mz\n1,2,3\n");
+    FAIL() << "no error";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(error.line(), 2U);
+    EXPECT_NE(std::string(error.what()).find("has 4 names but line 2, the first data line, has 3"),
+              std::string::npos)
+        << error.what();
+  }
+  // The header only names: a warning, and the first three numbers.
+  const SampleFile named_only = read("a,b\n1,2,3\n");
+  EXPECT_EQ(named_only.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}}));
+  ASSERT_EQ(named_only.warnings.size(), 1U);
+  EXPECT_NE(named_only.warnings[0].find("2 names"), std::string::npos) << named_only.warnings[0];
+  // A trailing comma on either side is no mismatch.
+  EXPECT_TRUE(read("mx,my,mz\n1,2,3,\n").warnings.empty());
+  EXPECT_TRUE(read("mx,my,mz,\n1,2,3\n").warnings.empty());
+}
+
+TEST(SampleFile, AUnitInParenthesesOrBracketsReadsAsTheUnitSuffix) {
+  struct UnitCase {
+    const char* text;
+    Eigen::Vector3d expected;
+    Unit unit;
+  };
+  const std::vector<UnitCase> cases = {
+      {"MagX (uT),MagY (uT),MagZ (uT)\n1,2,3\n", {1, 2, 3}, Unit::microtesla},
+      {"mag_x [uT],mag_y [uT],mag_z [uT]\n1,2,3\n", {1, 2, 3}, Unit::microtesla},
+      {"ax (g),ay (g),az (g),mx (G),my (G),mz (G)\n1,2,3,4,5,6\n", {4, 5, 6}, Unit::gauss},
+      {"t,mx (mG),my (mG),mz (mG)\n0,4,5,6\n", {4, 5, 6}, Unit::milligauss},
+      {"t,x (uT),y (uT),z (uT)\n0,4,5,6\n", {4, 5, 6}, Unit::microtesla},
+      {"time stamp,mx,my,mz\n0,4,5,6\n", {4, 5, 6}, Unit::unknown},
+  };
+  for (const UnitCase& c : cases) {
+    const SampleFile file = read(c.text);
+    EXPECT_EQ(file.samples, (std::vector<Eigen::Vector3d>{c.expected})) << c.text;
+    EXPECT_EQ(file.unit, c.unit) << c.text;
+  }
+  EXPECT_THROW(read("mx (mG),my (mG),mz (uT)\n1,2,3\n"), SampleFileError);
+}
+
+TEST(SampleFile, ReadsQuotedFieldsOfSpreadsheetExports) {
+  const SampleFile file = read(
+      "\"ax\",\"ay\",\"az\",\"mx\",\"my\",\"mz\"\n\"-0.5\",\"1\",\"2\",\"-3.25\",\"4\",\"5\"\n"
+      "\"1\",\"2\",\"3\",\"4\",\"5\",\"6\"\n");
+  EXPECT_EQ(file.samples, (std::vector<Eigen::Vector3d>{{-3.25, 4, 5}, {4, 5, 6}}));
+  EXPECT_EQ(file.header, (std::vector<std::string>{"ax", "ay", "az", "mx", "my", "mz"}));
+  EXPECT_EQ(read("\"1\" \"2\" \"3\"\n").samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}}));
 }
 
 TEST(SampleFile, RecognisesMagnetometerNamesAndNotOthers) {
@@ -651,6 +731,9 @@ TEST(SampleFile, ReadsJsonLines) {
        "{\"t\": 1, \"mx\": 1, \"my\": 2, \"mz\": 3}\n{\"mx\":4,\"my\":5,\"mz\":6}\n",
        {},
        {{1, 2, 3}, {4, 5, 6}}},
+      // The header's rule: bare axis letters, past a time key.
+      {"x, y, z keys", "{\"t\": 1, \"x\": -163, \"y\": 64, \"z\": 1}\n", {}, {{-163, 64, 1}}},
+      {"X_uT keys", "{\"t\": 1, \"X_uT\": 4, \"Y_uT\": 5, \"Z_uT\": 6}\n", {}, {{4, 5, 6}}},
       {"array under mag", "{\"acc\": [0, 0, 1], \"mag\": [1.5, -2, 3]}\n", {}, {{1.5, -2, 3}}},
       {"object under magnetometer",
        "{\"magnetometer\": {\"x\": 1, \"y\": 2, \"z\": 3}}\n",
