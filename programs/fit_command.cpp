@@ -250,10 +250,19 @@ int run(int argc, char** argv) {
     throw InputError(name + ": " + error.what());
   }
   if (file.sample_count == 0) {
-    throw InputError(name + ": no samples" +
-                     (file.skipped_lines > 0
-                          ? " (all " + std::to_string(file.skipped_lines) + " data lines were bad)"
-                          : std::string(" (the file is empty or holds only comments)")));
+    // Never "empty" for a file with lines read past: labelled lines ("X: 12  Y: -5  Z: 300",
+    // "Mag: 1, 2, 3") are tagged records to this reader, and magcal decode reads them.
+    std::string why = " (the file is empty or holds only comments)";
+    if (file.skipped_lines > 0) {
+      why = " (all " + std::to_string(file.skipped_lines) + " data lines were bad)";
+    } else if (file.ignored_lines > 0 || file.header) {
+      why = " (" + std::to_string(file.ignored_lines) +
+            " lines read past as metadata or tagged records" +
+            (file.header ? std::string(", and a header line") : std::string()) +
+            "; lines with axis labels, such as 'X: 12  Y: -5  Z: 300', are read by magcal "
+            "decode FILE | magcal fit -)";
+    }
+    throw InputError(name + ": no samples" + why);
   }
 
   for (const std::string& warning : file.warnings) {

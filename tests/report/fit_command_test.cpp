@@ -225,6 +225,29 @@ TEST_F(FitCommand, MotionCalRawLinesAreFittedInMicrotesla) {
   EXPECT_NE(gauss.err.find("MotionCal Raw: lines carry 0.1 uT"), std::string::npos) << gauss.err;
 }
 
+// Lines with axis labels are tagged records to the file reader: never called an empty file.
+TEST_F(FitCommand, AFileOfLabelledLinesIsNotCalledEmptyAndNamesMagcalDecode) {
+  const fs::path path = write_file("labelled.txt", "X: -163  Y: 64  Z: 1\nX: -168  Y: 64  Z: 6\n");
+  const RunResult r = run({path.string()});
+  EXPECT_EQ(r.exit_status, 2);
+  EXPECT_EQ(r.err.find("empty"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("2 lines read past"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("magcal decode"), std::string::npos) << r.err;
+}
+
+// The acc_mag capture with its header's names written with blanks fits the magnetometer.
+TEST_F(FitCommand, AHeaderWithBlanksInItsNamesFitsTheMagnetometer) {
+  std::string text = slurp(kCkExplorer);
+  const std::size_t header_end = text.find('\n');
+  ASSERT_NE(header_end, std::string::npos);
+  const RunResult plain = run({kCkExplorer});
+  text = "Acc X,Acc Y,Acc Z,Mag X,Mag Y,Mag Z" + text.substr(header_end);
+  const RunResult r = run({write_file("blanks.csv", text).string()});
+  EXPECT_EQ(r.exit_status, plain.exit_status) << r.err;
+  EXPECT_EQ(r.err.find("warning"), std::string::npos) << r.err;
+  EXPECT_EQ(r.out, plain.out);
+}
+
 TEST_F(FitCommand, ACorruptGzipFileIsAnInputError) {
   const fs::path path = write_file("broken.csv.gz", std::string("\x1f\x8b\x08\x00garbage", 12));
   const RunResult r = run({path.string()});

@@ -86,11 +86,18 @@ class SampleFileError : public std::runtime_error {
 //   when it is one "key,value" pair (a logger's "Fs,50.00", "Initialization time,60";
 //   "Fs;50,00" in a ';' file): counted in ignored_lines.
 // - The header is the first such line none of whose fields is a number; its names are kept.
-//   Selecting columns by name requires it.
+//   Selecting columns by name requires it. A header with ',' (or ';' in a ';' file, or tab)
+//   between its names is split on that only, so names may hold blanks ("Mag X", "time stamp").
+//   When its names pick the fitted columns it must have as many names as the first data line
+//   has fields (a trailing comma on either aside), an error even with skip_bad; otherwise a
+//   mismatch is a warning.
+// - A field in double quotes ("-0.0969686", spreadsheet exports) is read without them.
 // - Default columns: the header's magnetometer columns when it names them (mx/my/mz, mag_x,
-//   magX, Mx, MagX, compass_x, ...; see is_magnetometer_name), else the first three fields that
-//   are numbers on the first data line. A warning when a fitted column is named like another
+//   magX, Mx, MagX, "Mag X", compass_x, ...; see is_magnetometer_name), else axis letters with
+//   a unit (x_uT), else bare axis letters x, y, z, else the first three fields that are numbers
+//   on the first data line. A warning when a fitted column is named like another
 //   sensor's (ax, gyro_x, ...).
+// - A unit in parentheses or brackets ("MagX (uT)", "x [mG]") reads as a "_U" suffix.
 // - A header naming the fitted columns x_U, y_U, z_U with one unit U of magcal/units.hpp ("uT",
 //   "gauss", "mG", "counts": axis_column_name, the names magcald's GET /samples writes) fixes
 //   the samples' unit (SampleFile::unit); without magnetometer names such columns are the
@@ -101,7 +108,8 @@ class SampleFileError : public std::runtime_error {
 //   sample is in uT (counted in microtesla_samples; with --columns the fields are taken as
 //   they are). Other tagged lines ("Uni:", "Cal1:") are counted in ignored_lines.
 // - A line starting with '{' is a JSON object: the three values are the keys named by
-//   `columns`, else magnetometer-named keys ("mx", "mag_x", ...), else an array of three or an
+//   `columns`, else the keys holding numbers picked by the header's rule ("mx", "x_uT", "x"),
+//   else an array of three or an
 //   object {x, y, z} under "mag", "magnetometer", "compass" or "m".
 // - Malformed (an error naming the line, or skipped and counted with skip_bad): a selected field
 //   missing, empty, not a number, out of range, NaN or Inf. Fields not selected are not checked.
