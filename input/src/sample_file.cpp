@@ -526,7 +526,7 @@ class SampleFileReader {
     std::string_view trimmed = without_timestamp(trim(line));
     if (trimmed.empty()) return;
     if (trimmed.front() == '#') {
-      if (state_ == ReaderState::expecting_first_line) take_chip_comment(trimmed);
+      take_chip_comment(trimmed, line_number);
       return;
     }
     if (trimmed.front() == '{') {
@@ -674,10 +674,30 @@ class SampleFileReader {
   }
 
  private:
-  // "# chip: qmc5883l" before the header (chip_comment_line); other comments say nothing.
-  void take_chip_comment(std::string_view comment) {
+  // "# chip: qmc5883l" (chip_comment_line); other comments say nothing. Files joined together
+  // (two GET /samples downloads) have more than one: another chip's samples in the same file
+  // would be fitted as one sensor and exported in one chip's frame, so that is an error.
+  void take_chip_comment(std::string_view comment, std::size_t line_number) {
     if (!comment.starts_with(kChipCommentPrefix)) return;
-    file_.chip = std::string(trim(comment.substr(kChipCommentPrefix.size())));
+    std::string_view name = trim(comment.substr(kChipCommentPrefix.size()));
+    const bool configured = name.ends_with(kChipConfiguredSuffix);
+    if (configured) name = trim(name.substr(0, name.size() - kChipConfiguredSuffix.size()));
+    const std::string line = "line " + std::to_string(line_number);
+    if (chip_line_ != 0 && name != file_.chip) {
+      throw SampleFileError(line_number, line + " names the chip " + in_quotes(name) + ", line " +
+                                             std::to_string(chip_line_) + " " +
+                                             in_quotes(file_.chip) +
+                                             ": one file's samples are of one chip (files of "
+                                             "two sensors joined?)");
+    }
+    if (chip_line_ == 0 && first_data_line_ != 0) {
+      file_.warnings.push_back(line + " names the chip " + in_quotes(name) +
+                               " after data lines (from line " + std::to_string(first_data_line_) +
+                               "), taken as that chip's too");
+    }
+    if (chip_line_ == 0) chip_line_ = line_number;
+    file_.chip = std::string(name);
+    file_.chip_configured = file_.chip_configured || configured;  // identified only if all say so
   }
 
   // The unit the header names the fitted columns in ("x_uT,y_uT,z_uT"), when it names one.
@@ -973,6 +993,7 @@ class SampleFileReader {
   bool needs_header_ = false;    // some column is given by name
   bool columns_known_ = false;   // file_.columns holds the columns to read
   std::size_t header_line_ = 0;  // the header's line number, when there is one
+  std::size_t chip_line_ = 0;    // the first "# chip:" line's number, when there is one
   std::vector<std::string_view> fields_;
   std::optional<std::array<JsonPath, 3>> json_keys_;  // chosen on the first JSON object
   std::size_t expected_bytes_ = 0;    // the input's size, until the samples are reserved for it

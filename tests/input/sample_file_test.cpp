@@ -525,14 +525,45 @@ TEST(SampleFile, ReadsArduinoSerialMonitorCopiesAndMotionCalRawLines) {
   EXPECT_EQ(read(cases[4].text, cases[4].columns).microtesla_samples, 0U);
 }
 
-// The comment line magcald's GET /samples writes before its header names the chip; other
-// comments, and one after the first data line, name none.
+// The comment line magcald's GET /samples writes before its header names the chip, and says
+// whether only magcald's --chip names it; other comments name none.
 TEST(SampleFile, AChipCommentBeforeTheHeaderNamesTheSamplesChip) {
-  const SampleFile named = read(chip_comment_line("qmc5883l") + "x_uT,y_uT,z_uT\n1,2,3\n");
+  const SampleFile named = read(chip_comment_line("qmc5883l", false) + "x_uT,y_uT,z_uT\n1,2,3\n");
   EXPECT_EQ(named.chip, "qmc5883l");
+  EXPECT_FALSE(named.chip_configured);
   EXPECT_EQ(named.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}}));
+  const SampleFile configured =
+      read(chip_comment_line("hmc5883l", true) + "x_uT,y_uT,z_uT\n1,2,3\n");
+  EXPECT_EQ(chip_comment_line("hmc5883l", true), "# chip: hmc5883l (configured)\n");
+  EXPECT_EQ(configured.chip, "hmc5883l");
+  EXPECT_TRUE(configured.chip_configured);
   EXPECT_EQ(read("# logged on bench 2\nx,y,z\n1,2,3\n").chip, "");
-  EXPECT_EQ(read("1,2,3\n# chip: qmc5883l\n4,5,6\n").chip, "");
+}
+
+// Two GET /samples downloads joined into one file: the same chip twice reads as one file, two
+// chips are an error naming both lines (one fit is of one sensor, one export of one frame), and
+// a chip named only after samples is taken with a warning that says so.
+TEST(SampleFile, AChipLineAfterTheDataIsHonouredAndTwoChipsAreAnError) {
+  const std::string qmc = chip_comment_line("qmc5883l", false) + "x_uT,y_uT,z_uT\n1,2,3\n";
+  const std::string hmc = chip_comment_line("hmc5883l", false) + "x_uT,y_uT,z_uT\n4,5,6\n";
+  const SampleFile same = read(qmc + chip_comment_line("qmc5883l", true) + "7,8,9\n");
+  EXPECT_EQ(same.chip, "qmc5883l");
+  EXPECT_TRUE(same.chip_configured) << "identified only when every line says so";
+  EXPECT_EQ(same.sample_count, 2u);
+  try {
+    read(qmc + hmc);
+    ADD_FAILURE() << "two chips in one file were read";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(error.line(), 4u);
+    EXPECT_STREQ(error.what(),
+                 "line 4 names the chip 'hmc5883l', line 1 'qmc5883l': one file's samples are "
+                 "of one chip (files of two sensors joined?)");
+  }
+  const SampleFile late = read("1,2,3\n# chip: qmc5883l\n4,5,6\n");
+  EXPECT_EQ(late.chip, "qmc5883l");
+  EXPECT_EQ(late.warnings,
+            (std::vector<std::string>{"line 2 names the chip 'qmc5883l' after data "
+                                      "lines (from line 1), taken as that chip's too"}));
 }
 
 // The header magcald's GET /samples writes (x_uT,y_uT,z_uT, ...; axis_column_name) names the

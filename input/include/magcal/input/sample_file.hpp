@@ -46,16 +46,23 @@ struct SampleFile {
   // columns x_uT,y_uT,z_uT as magcald's GET /samples writes them), and what fixed it.
   Unit unit = Unit::unknown;
   std::string unit_source;  // e.g. "its header names the columns x_uT, y_uT, z_uT"
-  // The sensor chip a "# chip: NAME" line before the header names (magcald's GET /samples
-  // writes it: the exports' driver frame depends on it), empty when none does.
+  // The sensor chip a "# chip: NAME" line names (magcald's GET /samples writes it before its
+  // header: the exports' driver frame depends on it), empty when none does. A file whose lines
+  // name two chips is an error.
   std::string chip;
+  // The line says "(configured)": the chip is magcald's --chip, not one the device identified
+  // (a text device does not say which chip it reads), so a frame taken from it is a guess.
+  bool chip_configured = false;
 };
 
 // The comment line naming the samples' chip, as magcald's GET /samples writes it before its
-// header and the reader takes it into SampleFile::chip: "# chip: qmc5883l\n".
+// header and the reader takes it into SampleFile::chip: "# chip: qmc5883l\n" for a chip the
+// device identified, "# chip: hmc5883l (configured)\n" for one only magcald's --chip names.
 inline constexpr std::string_view kChipCommentPrefix = "# chip: ";
-inline std::string chip_comment_line(std::string_view chip) {
-  return std::string(kChipCommentPrefix) + std::string(chip) + "\n";
+inline constexpr std::string_view kChipConfiguredSuffix = "(configured)";
+inline std::string chip_comment_line(std::string_view chip, bool configured) {
+  return std::string(kChipCommentPrefix) + std::string(chip) +
+         (configured ? " " + std::string(kChipConfiguredSuffix) : std::string()) + "\n";
 }
 
 // Error with the 1-based line number it concerns (0 when not about one line).
@@ -70,7 +77,7 @@ class SampleFileError : public std::runtime_error {
 };
 
 // Reads one sample per line: numbers separated by commas or whitespace; '#' lines and a header
-// line are skipped (a "# chip: NAME" line before the header sets SampleFile::chip). Throws
+// line are skipped (a "# chip: NAME" line sets SampleFile::chip). Throws
 // SampleFileError for a malformed line unless skip_bad.
 //
 // Rules:
