@@ -112,7 +112,9 @@ Reply DaemonService::start_session(const json& body) {
   }
   // Which bridge, read when the session starts: the adapter could be swapped between sessions.
   request.bridge = device_identity_json(identify_device(device_.status().path, "/", "/"));
-  request.chip = protocol::to_string(device_.sample_chip());
+  const ChipInUse chip = device_.sample_chip();
+  request.chip = protocol::to_string(chip.chip);
+  request.chip_source = chip.identified ? "device" : "configured";
   request.units = to_string(device_.sample_units());
   auto session = store_.start(request);
   if (!session) {
@@ -202,7 +204,7 @@ Reply DaemonService::fit(const json& body) {
   if (!outcome.ok()) return json_reply(422, report::refusal_to_json(*outcome.refusal));
   report::ResultContext context;
   context.units = options.units;
-  context.chip = protocol::to_string(device_.sample_chip());
+  context.chip = protocol::to_string(device_.sample_chip().chip);
   json result = report::result_to_json(*outcome.result, context);
   if (!limits.empty()) {
     result["acceptance"] = report::evaluate_acceptance(result, limits);
@@ -398,8 +400,11 @@ Reply DaemonService::samples(std::size_t from) {
   const std::size_t end = extent->samples;
   // The header names the session's unit, "x_uT,y_uT,z_uT", as its samples.csv does: a session
   // stored under another --units keeps its own. A comment line before it names the chip, so an
-  // offline export of the file writes its frame.
-  std::string header = (extent->chip.empty() ? "" : input::chip_comment_line(extent->chip)) +
+  // offline export of the file writes its frame, and says "(configured)" unless the device
+  // identified it (an older session did not record which: a guess too).
+  std::string header = (extent->chip.empty() ? ""
+                                             : input::chip_comment_line(
+                                                   extent->chip, extent->chip_source != "device")) +
                        storage::samples_header(extent->units);
   Reply reply;
   reply.content_type = "text/csv; charset=utf-8";

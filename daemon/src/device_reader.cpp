@@ -251,12 +251,13 @@ protocol::Format DeviceReader::sample_format() const {
   return detected_format_;
 }
 
-protocol::Chip DeviceReader::chip_in_use() const {
-  if (identity_ && identity_->chip) return *identity_->chip;
-  return frame_chip_.value_or(config_.chip);
+ChipInUse DeviceReader::chip_in_use() const {
+  if (identity_ && identity_->chip) return {*identity_->chip, true};
+  if (frame_chip_) return {*frame_chip_, true};
+  return {config_.chip, false};
 }
 
-protocol::Chip DeviceReader::sample_chip() const {
+ChipInUse DeviceReader::sample_chip() const {
   std::lock_guard lock(status_mutex_);
   return chip_in_use();
 }
@@ -268,7 +269,7 @@ DeviceStatus DeviceReader::status() const {
   status.path = config_.display_path;
   status.connected = connected_;
   status.format = protocol::to_string(detected_format_);
-  status.chip = protocol::to_string(chip_in_use());
+  status.chip = protocol::to_string(chip_in_use().chip);
   if (last_frame_at_)
     status.last_frame_age_s = std::chrono::duration<double>(now - *last_frame_at_).count();
   if (connected_) {

@@ -44,6 +44,13 @@ struct DeviceConfig {
 // The decoder a connection to `config`'s device gets.
 protocol::DecoderOptions decoder_options(const DeviceConfig& config);
 
+// The chip the samples are of, and whether the device said so (identify's answer or a binary
+// frame's chip id) or only --chip does (a text device does not name its chip).
+struct ChipInUse {
+  protocol::Chip chip = protocol::Chip::hmc5883l;
+  bool identified = false;
+};
+
 // What the bridge says about its sensor: heartbeat frames mean "bridge alive, no sensor".
 enum class SensorState {
   unknown,  // nothing decoded on this connection yet (or a format without heartbeats)
@@ -108,7 +115,7 @@ class DeviceReader {
   protocol::Format sample_format() const;
   // The chip /status names and the exports' driver: identify's answer, else the chip of the
   // last binary frame, else the configured one.
-  protocol::Chip sample_chip() const;
+  ChipInUse sample_chip() const;
   // Logs stale transitions (called by the housekeeping timer).
   void check_stale();
 
@@ -143,7 +150,7 @@ class DeviceReader {
   void fail_pending();  // disconnect: every pending command ends `disconnected`
   void identify_on_connect(int attempt = 0);
   void track_gain(const std::vector<protocol::Sample>& samples);
-  protocol::Chip chip_in_use() const;  // sample_chip(), status_mutex_ held
+  ChipInUse chip_in_use() const;  // sample_chip(), status_mutex_ held
 
   // One command waiting for its ack (I/O thread only).
   struct Pending {

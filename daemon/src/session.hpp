@@ -80,6 +80,8 @@ class Session {
   // start (device_identity_json; "hmc5883l"...; "uT"...). Null/empty for sessions saved before.
   nlohmann::json bridge;
   std::string chip, units;
+  // "device" when the device identified the chip, "configured" when only --chip names it.
+  std::string chip_source;
 
   std::uint64_t sample_count = 0;  // authoritative (old sessions release their samples)
   SampleChunks samples;            // held for the newest session only, counts

@@ -257,6 +257,14 @@ void SessionStore::add_samples(const std::vector<protocol::Sample>& samples,
 
 void SessionStore::add_samples_locked(Stored& s, const std::vector<protocol::Sample>& samples,
                                       Clock::time_point now) {
+  // A session started before the bridge identified its chip (no identify answer, no frame yet):
+  // its first binary frames carry the chip id, and every sample of the session is theirs.
+  if (s.chip_source != "device" && s.sample_count == 0 && !samples.empty() &&
+      samples.front().chip) {
+    s.chip = protocol::to_string(*samples.front().chip);
+    s.chip_source = "device";
+    changed_locked(s);
+  }
   const auto stop_reason = s.add(samples, now, [&](const Eigen::Vector3d& value) {
     storage::append_sample_line(s.pending, value);
     ++samples_total_;
@@ -323,6 +331,7 @@ std::optional<json> SessionStore::start_locked(const StartRequest& request) {
   s->auto_stop_coverage = request.auto_stop_coverage;
   s->bridge = request.bridge;
   s->chip = request.chip;
+  s->chip_source = request.chip_source;
   s->units = request.units;
   s->collecting = true;
   changed_locked(*s);
@@ -365,7 +374,7 @@ std::optional<SessionStore::SampleExtent> SessionStore::sample_extent() {
   std::lock_guard lock(mutex_);
   const Stored* s = current_locked();
   if (s == nullptr) return std::nullopt;
-  return SampleExtent{s->id, s->samples.size(), s->chip, s->units};
+  return SampleExtent{s->id, s->samples.size(), s->chip, s->chip_source, s->units};
 }
 
 std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,

@@ -356,7 +356,9 @@ TEST(DaemonUnits, MotionCalLinesAreStoredInMicroteslaAndCountsIsRefusedAtStart) 
   ASSERT_TRUE(wait_until([&] { return session_samples(daemon) >= 600; }, 60s));
   ASSERT_EQ(daemon.post("/stop").status, 200);
   EXPECT_EQ(daemon.status()["units"], "uT");
-  EXPECT_EQ(daemon.get("/samples").body.rfind("# chip: hmc5883l\nx_uT,y_uT,z_uT\n", 0), 0u);
+  // MotionCal lines do not name their chip: --chip's, said to be configured.
+  EXPECT_EQ(daemon.get("/samples").body.rfind("# chip: hmc5883l (configured)\nx_uT,y_uT,z_uT\n", 0),
+            0u);
   const auto fitted = daemon.post("/fit");
   ASSERT_EQ(fitted.status, 200) << fitted.body;
   EXPECT_EQ(fitted.json()["units"], "uT");
@@ -551,4 +553,58 @@ TEST(DaemonUnits, MagcalFitTakesTheDriverFromTheChipTheSamplesName) {
   ASSERT_EQ(told.exit_code, 0) << told.err;
   EXPECT_EQ(frame_line(told.out), frame);
   EXPECT_EQ(told.err, "");
+}
+
+// Only a binary bridge identifies its chip; MotionCal and ascii lines do not. /samples says which:
+// "# chip: hmc5883l" from the binary simulator's frames, "# chip: hmc5883l (configured)" for a
+// text device (magcald's --chip), and `magcal fit --format px4` warns that the latter's frame is
+// a guess, as it does for a file naming no chip, while the former's is said without a word.
+TEST(DaemonUnits, TheSamplesChipLineSaysWhetherTheDeviceIdentifiedTheChip) {
+  struct Case {
+    const char* device;
+    const char* format;  // /status device.format once detected
+    const char* line;    // /samples' first line
+    const char* source;  // the session's chip_source
+  };
+  const Case cases[] = {
+      {"sim:rate=500,seed=5", "binary", "# chip: hmc5883l", "device"},
+      {"sim:format=ascii,rate=500,seed=5", "ascii", "# chip: hmc5883l (configured)", "configured"},
+      {"sim:format=motioncal,rate=500,seed=5", "motioncal", "# chip: hmc5883l (configured)",
+       "configured"},
+  };
+  TempDir scratch("magcal-chip-source");
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.device);
+    DaemonConfig config;
+    config.args = {"--device", c.device};
+    DaemonProcess daemon(config);
+    start_healthy(daemon);
+    ASSERT_TRUE(wait_until([&] { return daemon.status()["device"]["format"] == c.format; }, 20s));
+    ASSERT_EQ(daemon.post("/start").status, 201);
+    ASSERT_TRUE(wait_until([&] { return session_samples(daemon) >= 600; }, 30s));
+    ASSERT_EQ(daemon.post("/stop").status, 200);
+    EXPECT_EQ(daemon.status()["session"]["chip_source"], c.source);
+    const auto samples = daemon.get("/samples");
+    ASSERT_EQ(samples.status, 200);
+    EXPECT_EQ(samples.body.substr(0, samples.body.find('\n')), c.line);
+    if (std::string(c.format) == "ascii") continue;  // counts: no autopilot export to write
+    const std::string csv = (scratch.path() / (std::string(c.format) + ".csv")).string();
+    write_text(csv, samples.body);
+    const RunResult fitted = run({MAGCAL_PATH, "fit", "--format", "px4", csv}, scratch.path());
+    ASSERT_EQ(fitted.exit_code, 0) << fitted.err;
+    EXPECT_NE(frame_line(fitted.out).find("the hmc5883l driver's"), std::string::npos);
+    if (std::string(c.source) == "device") {
+      EXPECT_EQ(fitted.err, "");
+    } else {
+      EXPECT_NE(fitted.err.find("warning: the px4 export is written in the hmc5883l driver's "
+                                "frame, a guess: the file's chip is magcald's --chip, not "
+                                "identified by the device"),
+                std::string::npos)
+          << fitted.err;
+      const RunResult told =
+          run({MAGCAL_PATH, "fit", "--format", "px4", "--driver", "hmc5883l", csv}, scratch.path());
+      EXPECT_EQ(told.exit_code, 0) << told.err;
+      EXPECT_EQ(told.err, "") << "--driver settles it";
+    }
+  }
 }
