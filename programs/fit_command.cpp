@@ -48,7 +48,9 @@ constexpr const char* kFitAbout =
     "mag_x, magX, ...) selects them; magcald's x_uT,y_uT,z_uT (or _gauss, _mG, _counts, from\n"
     "GET /samples) also sets the unit, as MotionCal 'Raw:' lines set uT: a --units that\n"
     "contradicts it is an error; its \"# chip: NAME\" line before the header is the exports'\n"
-    "driver (without one, or --driver, a px4 export's frame is a guess, warned on stderr).\n"
+    "driver (without one, or with \"# chip: NAME (configured)\", magcald's --chip for a device\n"
+    "that does not identify its chip, a px4 export's frame is a guess, warned on stderr unless\n"
+    "--driver is given); lines naming two chips are an error.\n"
     "Also read: Arduino serial-monitor timestamps\n"
     "('12:01:02.345 -> '), MotionCal 'Raw:' lines, JSON lines ({\"mx\": ..} or {\"mag\": [..]}),\n"
     "and gzip files (FILE ending in .gz).\n";
@@ -205,25 +207,34 @@ input::SampleFile read_input(const FitCommandOptions& options) {
   return input::read_sample_path(options.input, options.file);
 }
 
-// The chip the exports take their driver from: the one the file names ("# chip: ..." from GET
-// /samples). Says on stderr when an export's frame is a guess: no chip named and no --driver.
-std::optional<std::string> export_chip(const FitCommandOptions& options,
-                                       const input::SampleFile& file, const std::string& name) {
-  std::optional<std::string> chip;
-  if (!file.chip.empty() && report::parse_driver(file.chip)) {
-    chip = file.chip;
-  } else if (!file.chip.empty()) {
+// The driver the exports take their frame from: the chip the file names ("# chip: ..." from GET
+// /samples), read through the driver table. Says on stderr when a frame that depends on the
+// driver is a guess: no --driver and a chip the file does not name, or names only as magcald's
+// --chip (a text device does not identify its chip).
+std::optional<report::Driver> export_chip(const FitCommandOptions& options,
+                                          const input::SampleFile& file, const std::string& name) {
+  const std::optional<report::Driver> chip = report::parse_driver(file.chip);
+  if (!file.chip.empty() && !chip) {
     std::fprintf(stderr, "magcal fit: %s: warning: the file names the chip '%s', not one of %s\n",
                  name.c_str(), file.chip.c_str(), report::driver_names().c_str());
   }
-  if (!chip && !options.export_options.driver &&
-      report::export_frame_depends_on_driver(options.format, options.export_options.external)) {
+  if (options.export_options.driver ||
+      !report::export_frame_depends_on_driver(options.format, options.export_options.external))
+    return chip;
+  if (!chip) {
     std::fprintf(stderr,
                  "magcal fit: %s: warning: the %s export is written in the %s driver's frame, a "
                  "guess: the file does not name its chip (GET /samples writes \"# chip: ...\"); "
                  "give --driver, one of %s\n",
                  name.c_str(), report::to_string(options.format),
                  report::to_string(report::kDefaultDriver), report::driver_names().c_str());
+  } else if (file.chip_configured) {
+    std::fprintf(stderr,
+                 "magcal fit: %s: warning: the %s export is written in the %s driver's frame, a "
+                 "guess: the file's chip is magcald's --chip, not identified by the device "
+                 "(\"# chip: %s (configured)\"); give --driver, one of %s\n",
+                 name.c_str(), report::to_string(options.format), report::to_string(*chip),
+                 report::to_string(*chip), report::driver_names().c_str());
   }
   return chip;
 }
@@ -288,7 +299,7 @@ int run(int argc, char** argv) {
   report::ResultContext context;
   context.skipped_lines = file.skipped_lines;
   context.units = fit_options.units;
-  context.chip = export_chip(options, file, name);
+  if (const auto chip = export_chip(options, file, name)) context.chip = report::to_string(*chip);
   nlohmann::json result = report::result_to_json(*outcome.result, context);
   const bool passed = !options.accept || report_acceptance(result, *options.accept, "magcal fit");
   std::string text;
