@@ -19,7 +19,7 @@
 // Part 5 (device): the device panel shows GET /device, changes the rate (seen in the frames'
 // rate), is disabled while collecting, and runs the self-test: pass on the healthy simulator, fail
 // with the reason on a stuck axis, 501 on a QMC5883L and 504 from a frozen bridge said plainly;
-// axe in the light and the dark scheme.
+// a simulated rate the chip lacks is said to be simulated; axe in the light and the dark scheme.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
@@ -1018,6 +1018,21 @@ async function partDevice(context) {
   check(q.problems.length === 0, 'device, qmc5883l: no page errors', q.problems.join('; '));
   await q.page.close();
   await qmc.stop();
+
+  // A simulator paced at a rate the chip has not (200 Hz on an HMC5883L): GET /device flags it
+  // simulated_rate, and the panel and the rate control say so instead of passing it off as the chip's.
+  const paced = await startDaemon('paced');
+  const p = await openDevicePage(context, paced.base, 'paced', '401|404|409');
+  const pacedRate = await text(p.page, '#device-rate-hz');
+  const pacedFirst = await p.page.locator('#device-rate option').first().textContent();
+  const simulatedText = `${SIM_RATE_HZ} Hz (simulated; the chip has no such rate)`;
+  check(p.device.simulated_rate === true && p.device.rate_hz === SIM_RATE_HZ && pacedRate === simulatedText &&
+            pacedFirst === simulatedText && !p.device.supported.rates_hz.includes(SIM_RATE_HZ),
+        `device, simulated rate: the panel says "${pacedRate}", the rate control "${pacedFirst}"`,
+        JSON.stringify({ pacedRate, pacedFirst, device: p.device }));
+  check(p.problems.length === 0, 'device, simulated rate: no page errors', p.problems.join('; '));
+  await p.page.close();
+  await paced.stop();
 
   // A bridge that stops answering: magcal-sim on a pty, frozen with SIGSTOP after it identified.
   const sim = spawn(magcalSim, ['--pty', '--rate', '75', '--gain', '2'], { stdio: ['ignore', 'pipe', 'ignore'] });

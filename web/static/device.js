@@ -104,11 +104,15 @@ function render() {
   const range = typeof device.range_ga === 'number' ? `±${device.range_ga} G (code ${device.range}` +
                     `${typeof device.lsb_per_gauss === 'number' ? `, ${device.lsb_per_gauss} LSB/G` : ''})`
                                                     : `code ${device.range}`;
+  // A simulator paced at a rate the chip has not (GET /device's simulated_rate) says so, so the
+  // panel never passes it off as the chip's.
+  const rateText = device.simulated_rate ? `${device.rate_hz} Hz (simulated; the chip has no such rate)`
+                                         : `${device.rate_hz} Hz`;
   const facts = [
     ['firmware', 'device-firmware', device.firmware],
     ['chip', 'device-chip', device.chip],
     ['chip id', 'device-chip-id', device.chip_id],
-    ['rate', 'device-rate-hz', `${device.rate_hz} Hz`],
+    ['rate', 'device-rate-hz', rateText],
     ['range', 'device-range-now', range],
     ['streaming', 'device-streaming', device.streaming ? 'yes' : 'no'],
     ['round trip', 'device-round-trip', typeof device.round_trip_ms === 'number' ? `${device.round_trip_ms} ms` : '—'],
@@ -119,7 +123,9 @@ function render() {
   // A setting the chip's tables lack (a simulator paced at another rate) is shown as it is, so
   // the control never claims one the bridge is not at; choosing it changes nothing.
   const rates = supported.rates_hz.map((hz) => [String(hz), `${hz} Hz`]);
-  if (!supported.rates_hz.includes(device.rate_hz)) rates.unshift([String(device.rate_hz), `${device.rate_hz} Hz (now)`]);
+  if (!supported.rates_hz.includes(device.rate_hz)) {
+    rates.unshift([String(device.rate_hz), device.simulated_rate ? rateText : `${device.rate_hz} Hz (now)`]);
+  }
   fillSelect($('device-rate'), rates, String(device.rate_hz));
   const ranges = supported.ranges.map((r) =>
     [String(r.range), typeof r.range_ga === 'number' ? `±${r.range_ga} G (code ${r.range})` : `code ${r.range}`]);
