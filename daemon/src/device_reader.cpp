@@ -150,9 +150,15 @@ void DeviceReader::read_more() {
 void DeviceReader::on_read(const boost::system::error_code& error, std::size_t bytes) {
   if (error == asio::error::operation_aborted || stopping_) return;
   if (bytes > 0 && decoder_) {
+    // Replies are taken out first: a text decoder would count an ack's bytes as bad lines and
+    // glue its tail onto the next line, losing that sample.
+    acks_.clear();
+    sample_bytes_.clear();
+    ack_parser_.feed(buffer_.data(), bytes, acks_, sample_bytes_);
     samples_.clear();
     const protocol::DecoderCounters before = decoder_->counters();
-    decoder_->feed(buffer_.data(), bytes, samples_);
+    if (!sample_bytes_.empty())
+      decoder_->feed(sample_bytes_.data(), sample_bytes_.size(), samples_);
     if (!samples_.empty() && units_refused()) samples_.clear();
     const protocol::DecoderCounters& after = decoder_->counters();
     const auto now = Clock::now();
@@ -167,6 +173,8 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
     {
       std::lock_guard lock(status_mutex_);
       current_counters_ = after;
+      // Every byte read, acks too, as before they were taken out of the decoder's stream.
+      current_counters_.bytes_in = ack_parser_.counters().bytes_in;
       detected_format_ = decoder_->format();
       if (!samples_.empty()) last_frame_at_ = now;
       if (!samples_.empty() && samples_.back().chip) frame_chip_ = samples_.back().chip;
@@ -181,8 +189,6 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
       track_gain(samples_);
       store_.add_samples(samples_, now);
     }
-    acks_.clear();
-    ack_parser_.feed(buffer_.data(), bytes, acks_);
     if (!acks_.empty()) on_acks(acks_);
   }
   if (error) {

@@ -175,6 +175,7 @@ class DeviceReader {
   bool logged_stale_ = false;
   protocol::AckParser ack_parser_;            // per connection, beside decoder_
   std::vector<protocol::Ack> acks_;           // reused per read
+  std::vector<std::uint8_t> sample_bytes_;    // a read without its acks, for decoder_; reused
   std::map<std::uint16_t, Pending> pending_;  // by sequence number
   std::deque<std::vector<std::uint8_t>> write_queue_;
   bool writing_ = false;

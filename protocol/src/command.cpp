@@ -68,15 +68,30 @@ std::vector<std::uint8_t> encode_command(std::uint16_t sequence, Command command
 }
 
 void AckParser::feed(const std::uint8_t* data, std::size_t size, std::vector<Ack>& out) {
+  feed_bytes(data, size, out, nullptr);
+}
+
+void AckParser::feed(const std::uint8_t* data, std::size_t size, std::vector<Ack>& out,
+                     std::vector<std::uint8_t>& others) {
+  feed_bytes(data, size, out, &others);
+}
+
+void AckParser::feed_bytes(const std::uint8_t* data, std::size_t size, std::vector<Ack>& out,
+                           std::vector<std::uint8_t>* others) {
   counters_.bytes_in += size;
   std::size_t i = 0;
   while (i < size) {
     if (held_size_ == 0) {  // nothing held: skip to the next possible sync byte
       const void* found = std::memchr(data + i, MAGCAL_FRAME_SYNC0, size - i);
-      if (found == nullptr) return;
-      i = static_cast<std::size_t>(static_cast<const std::uint8_t*>(found) - data);
+      const std::size_t next =
+          found == nullptr
+              ? size
+              : static_cast<std::size_t>(static_cast<const std::uint8_t*>(found) - data);
+      if (others != nullptr) others->insert(others->end(), data + i, data + next);
+      i = next;
+      if (i == size) return;
     }
-    push(data[i++], out);
+    push(data[i++], out, others);
   }
 }
 
@@ -107,7 +122,7 @@ AckParser::Check AckParser::check_held() {
   return Check::frame;
 }
 
-void AckParser::push(std::uint8_t byte, std::vector<Ack>& out) {
+void AckParser::push(std::uint8_t byte, std::vector<Ack>& out, std::vector<std::uint8_t>* others) {
   held_[held_size_++] = byte;
   while (held_size_ > 0) {
     const Check check = check_held();
@@ -124,7 +139,8 @@ void AckParser::push(std::uint8_t byte, std::vector<Ack>& out) {
       held_size_ = 0;
       return;
     }
-    // Rejected: drop the first byte and judge the rest again.
+    // Rejected: drop the first byte (it is not a reply's) and judge the rest again.
+    if (others != nullptr) others->push_back(held_[0]);
     std::memmove(held_.data(), held_.data() + 1, held_size_ - 1);
     --held_size_;
   }

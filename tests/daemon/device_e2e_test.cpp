@@ -332,4 +332,67 @@ TEST(DeviceApi, ATextDeviceHasNoCommands) {
   EXPECT_EQ(daemon->status()["device"]["commands_unavailable"], reply.json()["error"]["message"]);
 }
 
+// A device that prints text lines and also answers the bridge's commands: magcald (format
+// auto) sends identify on connect, the device prints lines, answers between two of them, and
+// prints more. The ack is taken out before the text decoder: no bad line, every line a sample,
+// none invented from the ack's bytes.
+TEST(DeviceApi, ATextDeviceThatAnswersCommandsCountsNoBadLineAndInventsNoSample) {
+  PtyPair pty;
+  auto daemon = start_daemon({"--device", pty.slave_path(), "--format", "auto"});
+  magcal::protocol::CommandParser parser;
+  std::vector<magcal::protocol::CommandFrame> commands;
+  ASSERT_TRUE(wait_until(
+      [&] {
+        struct pollfd ready {};
+        ready.fd = pty.master_fd();
+        ready.events = POLLIN;
+        if (::poll(&ready, 1, 10) != 1) return false;
+        std::uint8_t buffer[256];
+        const ssize_t n = ::read(pty.master_fd(), buffer, sizeof buffer);
+        if (n > 0) parser.feed(buffer, static_cast<std::size_t>(n), commands);
+        return !commands.empty();
+      },
+      20s));
+  ASSERT_EQ(commands[0].command, MAGCAL_CMD_IDENTIFY);
+  ASSERT_EQ(daemon->post("/start", "{}").status, 201);
+  const auto print = [&](int first, int count) {
+    for (int i = first; i < first + count; ++i)
+      pty.write(std::to_string(i) + "," + std::to_string(-i) + "," + std::to_string(2 * i) + "\n");
+  };
+  print(1, 5);
+  // The identify answer holds a CR (its length byte, 0x0D): raw, it would split into lines.
+  const std::uint8_t payload[MAGCAL_IDENTIFY_PAYLOAD] = {
+      1, 0, MAGCAL_CHIP_HMC5883L, 'H', '4', '3', 75, 1, 1};
+  std::vector<std::uint8_t> ack(MAGCAL_ACK_MAX_SIZE);
+  ack.resize(magcal_ack_encode(ack.data(), commands[0].sequence, commands[0].command, MAGCAL_ACK_OK,
+                               payload, sizeof payload));
+  pty.write(ack);
+  print(6, 5);
+  json status;
+  EXPECT_TRUE(wait_until(
+      [&] {
+        status = daemon->status();
+        const json c = status["counters"];
+        return c["frames_ok"].get<int>() + c["bad_lines"].get<int>() >= 10;
+      },
+      20s))
+      << status.dump();
+  EXPECT_EQ(status["device"]["format"], "ascii") << status.dump();
+  EXPECT_EQ(status["counters"]["bad_lines"], 0) << status.dump();
+  EXPECT_EQ(status["counters"]["frames_ok"], 10) << status.dump();
+  std::istringstream lines(daemon->get("/samples").body);
+  std::string line;
+  std::getline(lines, line);  // the header
+  int i = 0;
+  while (std::getline(lines, line)) {
+    ++i;
+    double x = 0, y = 0, z = 0;
+    ASSERT_EQ(std::sscanf(line.c_str(), "%lf,%lf,%lf", &x, &y, &z), 3) << line;
+    EXPECT_EQ(x, i) << line;
+    EXPECT_EQ(y, -i) << line;
+    EXPECT_EQ(z, 2 * i) << line;
+  }
+  EXPECT_EQ(i, 10);
+}
+
 }  // namespace

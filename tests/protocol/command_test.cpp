@@ -193,6 +193,39 @@ TEST(AckParser, FindsAcksAmongDataFramesAndNoise) {
   EXPECT_EQ(bytewise.counters().bad_header, whole.counters().bad_header);
 }
 
+// A text device that also answers commands: its acks among the lines. Fed raw, the ascii
+// decoder counts the ack as bad lines and loses the line the ack's tail is glued to (the
+// identify ack holds a CR); the stream the parser hands on without its acks decodes every
+// line and nothing else, in one feed or byte by byte.
+TEST(AckParser, HandsOnTheStreamWithoutItsAcksSoATextDecoderSeesOnlyLines) {
+  const Bytes lines = bytes_of("10,20,30\n11,21,31\n");
+  const Bytes after = bytes_of("12,22,32\n13,23,33\n");
+  const Bytes stream =
+      concat({lines, kAckIdentify, after, {0xA5}, kNaks[4].bytes, lines, kAckSelfTest});
+  DecoderOptions ascii;
+  ascii.format = Format::ascii;
+  const Decoded raw = decode(ascii, stream);
+  EXPECT_GT(raw.counters.bad_lines, 0u);  // the problem this parser's output removes
+  EXPECT_LT(raw.samples.size(), 5u);
+
+  const Bytes expected = concat({lines, after, {0xA5}, lines});
+  for (const bool bytewise : {false, true}) {
+    AckParser parser;
+    std::vector<Ack> acks;
+    Bytes others;
+    if (bytewise) {
+      for (std::uint8_t b : stream) parser.feed(&b, 1, acks, others);
+    } else {
+      parser.feed(stream.data(), stream.size(), acks, others);
+    }
+    EXPECT_EQ(acks.size(), 3u) << bytewise;
+    EXPECT_EQ(others, expected) << bytewise;  // a stray sync byte is not an ack's: passed on
+    const Decoded clean = decode(ascii, others);
+    EXPECT_EQ(clean.counters.bad_lines, 1u) << bytewise;  // the stray 0xA5's line only
+    EXPECT_EQ(clean.samples.size(), 5u) << bytewise;
+  }
+}
+
 // Every single corrupted byte of an ack loses that ack only (the CRC catches it) and never the
 // ack after it: the parser drops one byte and rescans, never skipping a claimed length.
 TEST(AckParser, ACorruptByteLosesOnlyItsOwnAck) {

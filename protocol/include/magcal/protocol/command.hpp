@@ -72,12 +72,19 @@ class AckParser {
  public:
   // Appends every complete, CRC-valid ack to `out`. Never throws for bad bytes.
   void feed(const std::uint8_t* data, std::size_t size, std::vector<Ack>& out);
+  // The same, and appends every byte that is not part of an ack to `others`, in stream order:
+  // the stream for the sample decoder without the replies. A byte that may begin an ack is
+  // held until the frame completes or is rejected, so `others` lags by at most one ack frame.
+  void feed(const std::uint8_t* data, std::size_t size, std::vector<Ack>& out,
+            std::vector<std::uint8_t>& others);
   const AckCounters& counters() const { return counters_; }
 
  private:
   enum class Check { incomplete, frame, reject };
   Check check_held();  // judges held_[0..held_size_) as the start of an ack frame
-  void push(std::uint8_t byte, std::vector<Ack>& out);
+  void feed_bytes(const std::uint8_t* data, std::size_t size, std::vector<Ack>& out,
+                  std::vector<std::uint8_t>* others);
+  void push(std::uint8_t byte, std::vector<Ack>& out, std::vector<std::uint8_t>* others);
 
   AckCounters counters_;
   std::array<std::uint8_t, MAGCAL_ACK_MAX_SIZE> held_{};
