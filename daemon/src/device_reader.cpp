@@ -150,15 +150,27 @@ void DeviceReader::read_more() {
 void DeviceReader::on_read(const boost::system::error_code& error, std::size_t bytes) {
   if (error == asio::error::operation_aborted || stopping_) return;
   if (bytes > 0 && decoder_) {
-    // Replies are taken out first: a text decoder would count an ack's bytes as bad lines and
-    // glue its tail onto the next line, losing that sample.
     acks_.clear();
-    sample_bytes_.clear();
-    ack_parser_.feed(buffer_.data(), bytes, acks_, sample_bytes_);
     samples_.clear();
     const protocol::DecoderCounters before = decoder_->counters();
-    if (!sample_bytes_.empty())
-      decoder_->feed(sample_bytes_.data(), sample_bytes_.size(), samples_);
+    if (decoder_->format() == protocol::Format::binary) {
+      // The binary framer passes over acks itself (their second sync byte is 5B, not 5A), and
+      // the parser's holding back of a byte that may begin one would delay a frame ending in A5.
+      ack_parser_.feed(buffer_.data(), bytes, acks_);
+      decoder_->feed(buffer_.data(), bytes, samples_);
+    } else {
+      // Text, or not yet known: acks are taken out first, as a text decoder would count their
+      // bytes as bad lines and glue their tail onto the next line, losing that sample.
+      sample_bytes_.clear();
+      ack_parser_.feed(buffer_.data(), bytes, acks_, sample_bytes_);
+      if (!sample_bytes_.empty())
+        decoder_->feed(sample_bytes_.data(), sample_bytes_.size(), samples_);
+      // Found binary in this read: what the parser holds may end a frame, and from the next
+      // read on the decoder gets every byte.
+      const auto held = ack_parser_.held();
+      if (decoder_->format() == protocol::Format::binary && !held.empty())
+        decoder_->feed(held.data(), held.size(), samples_);
+    }
     if (!samples_.empty() && units_refused()) samples_.clear();
     const protocol::DecoderCounters& after = decoder_->counters();
     const auto now = Clock::now();
@@ -173,7 +185,7 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
     {
       std::lock_guard lock(status_mutex_);
       current_counters_ = after;
-      // Every byte read, acks too, as before they were taken out of the decoder's stream.
+      // Every byte read, acks too, also while they are taken out of the decoder's stream.
       current_counters_.bytes_in = ack_parser_.counters().bytes_in;
       detected_format_ = decoder_->format();
       if (!samples_.empty()) last_frame_at_ = now;

@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <initializer_list>
 #include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -77,6 +78,9 @@ class AckParser {
   // held until the frame completes or is rejected, so `others` lags by at most one ack frame.
   void feed(const std::uint8_t* data, std::size_t size, std::vector<Ack>& out,
             std::vector<std::uint8_t>& others);
+  // The bytes held as the possible start of an ack, not yet in `others`: a caller that stops
+  // taking `others` hands these on first, as they may end a data frame.
+  std::span<const std::uint8_t> held() const { return {held_.data(), held_size_}; }
   const AckCounters& counters() const { return counters_; }
 
  private:
