@@ -38,6 +38,24 @@ bool bridge_known(const DaemonProcess& daemon) {
   return status.is_object() && status["device"]["bridge"].is_object();
 }
 
+// Reads what magcald writes to the device until a command frame came: the port is open (its
+// open flushes the line) and the identify sent on connect is in `commands`.
+bool wait_for_command(PtyPair& pty, std::vector<magcal::protocol::CommandFrame>& commands) {
+  magcal::protocol::CommandParser parser;
+  return wait_until(
+      [&] {
+        struct pollfd ready {};
+        ready.fd = pty.master_fd();
+        ready.events = POLLIN;
+        if (::poll(&ready, 1, 10) != 1) return false;
+        std::uint8_t buffer[256];
+        const ssize_t n = ::read(pty.master_fd(), buffer, sizeof buffer);
+        if (n > 0) parser.feed(buffer, static_cast<std::size_t>(n), commands);
+        return !commands.empty();
+      },
+      20s);
+}
+
 TEST(DeviceApi, TheSimulatorIdentifiesAndChangesRateBetweenSessions) {
   auto daemon = start_daemon({"--device", "sim:rate=75"});
   ASSERT_TRUE(wait_until([&] { return bridge_known(*daemon); }, 20s));
@@ -339,20 +357,8 @@ TEST(DeviceApi, ATextDeviceHasNoCommands) {
 TEST(DeviceApi, ATextDeviceThatAnswersCommandsCountsNoBadLineAndInventsNoSample) {
   PtyPair pty;
   auto daemon = start_daemon({"--device", pty.slave_path(), "--format", "auto"});
-  magcal::protocol::CommandParser parser;
   std::vector<magcal::protocol::CommandFrame> commands;
-  ASSERT_TRUE(wait_until(
-      [&] {
-        struct pollfd ready {};
-        ready.fd = pty.master_fd();
-        ready.events = POLLIN;
-        if (::poll(&ready, 1, 10) != 1) return false;
-        std::uint8_t buffer[256];
-        const ssize_t n = ::read(pty.master_fd(), buffer, sizeof buffer);
-        if (n > 0) parser.feed(buffer, static_cast<std::size_t>(n), commands);
-        return !commands.empty();
-      },
-      20s));
+  ASSERT_TRUE(wait_for_command(pty, commands));
   ASSERT_EQ(commands[0].command, MAGCAL_CMD_IDENTIFY);
   ASSERT_EQ(daemon->post("/start", "{}").status, 201);
   const auto print = [&](int first, int count) {
@@ -393,6 +399,48 @@ TEST(DeviceApi, ATextDeviceThatAnswersCommandsCountsNoBadLineAndInventsNoSample)
     EXPECT_EQ(z, 2 * i) << line;
   }
   EXPECT_EQ(i, 10);
+}
+
+// A binary frame whose last byte (the CRC's low byte) is A5, the first sync byte, and nothing
+// after it: the frame is a sample in the read it came in. Holding that byte back as the
+// possible start of an ack would leave the frame undecoded until more bytes came (the last
+// frame before an unplug lost). Under auto too, where acks are taken out of the stream until
+// the format is known.
+TEST(DeviceApi, ABinaryFrameEndingInTheSyncByteIsDecodedWithoutWaitingForMoreBytes) {
+  constexpr int kFrames = 4;
+  std::vector<std::uint8_t> frames;
+  std::uint16_t sequence = 1;
+  for (std::int16_t x = 0; sequence <= kFrames; ++x) {
+    std::uint8_t registers[6];
+    magcal_pack_registers(registers, MAGCAL_CHIP_HMC5883L, x, -100, 200);
+    std::uint8_t frame[MAGCAL_FRAME_SIZE];
+    magcal_frame_encode(frame, sequence, MAGCAL_CHIP_HMC5883L, 1, registers);
+    // The others any, the last one ending in A5.
+    if (sequence < kFrames || frame[MAGCAL_FRAME_SIZE - 1] == MAGCAL_FRAME_SYNC0) {
+      frames.insert(frames.end(), frame, frame + MAGCAL_FRAME_SIZE);
+      ++sequence;
+    }
+  }
+  ASSERT_EQ(frames.back(), MAGCAL_FRAME_SYNC0);
+  for (const std::string format : {"auto", "binary"}) {
+    SCOPED_TRACE(format);
+    PtyPair pty;
+    auto daemon = start_daemon({"--device", pty.slave_path(), "--format", format});
+    std::vector<magcal::protocol::CommandFrame> commands;
+    ASSERT_TRUE(wait_for_command(pty, commands));
+    pty.write(frames);
+    json status;
+    EXPECT_TRUE(wait_until(
+        [&] {
+          status = daemon->status();
+          return status["counters"]["frames_ok"] == kFrames;
+        },
+        20s))
+        << status.dump();
+    EXPECT_EQ(status["device"]["format"], "binary") << status.dump();
+    EXPECT_EQ(status["counters"]["bad_crc"], 0) << status.dump();
+    EXPECT_EQ(status["counters"]["bytes_in"], frames.size()) << status.dump();
+  }
 }
 
 }  // namespace
