@@ -388,7 +388,10 @@ TEST(DeviceApi, ATextDeviceThatAnswersCommandsCountsNoBadLineAndInventsNoSample)
   EXPECT_EQ(status["counters"]["frames_ok"], 10) << status.dump();
   std::istringstream lines(daemon->get("/samples").body);
   std::string line;
-  std::getline(lines, line);  // the header
+  do {  // the comment lines (the session's chip), then the header
+    std::getline(lines, line);
+  } while (line.starts_with("#"));
+  EXPECT_EQ(line, "x_uT,y_uT,z_uT");
   int i = 0;
   while (std::getline(lines, line)) {
     ++i;
