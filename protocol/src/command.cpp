@@ -136,8 +136,11 @@ void AckParser::push(std::uint8_t byte, std::vector<Ack>& out, std::vector<std::
       std::memcpy(ack.payload.data(), held_.data() + 8, ack.payload_size);
       out.push_back(ack);
       ++counters_.acks;
-      held_size_ = 0;
-      return;
+      // A frame found after a rejection may have bytes held behind it: they are judged again.
+      const std::size_t frame_size = 4 + std::size_t{held_[3]} + 2;
+      std::memmove(held_.data(), held_.data() + frame_size, held_size_ - frame_size);
+      held_size_ -= frame_size;
+      continue;
     }
     // Rejected: drop the first byte (it is not a reply's) and judge the rest again.
     if (others != nullptr) others->push_back(held_[0]);

@@ -226,6 +226,29 @@ TEST(AckParser, HandsOnTheStreamWithoutItsAcksSoATextDecoderSeesOnlyLines) {
   }
 }
 
+// A false ack header claiming 17 payload bytes holds a whole NAK and the start of an identify
+// ack before its CRC fails. The NAK found on the rescan has bytes held behind it: they are
+// judged again, so the identify ack after it is found and the false header's bytes handed on.
+TEST(AckParser, AnAckFoundOnARescanKeepsTheBytesHeldBehindIt) {
+  const Bytes false_header = {0xA5, 0x5B, 0x01, 0x11, 0x00, 0x06, 0x05, 0x00};
+  const Bytes stream = concat({false_header, kNaks[4].bytes, kAckIdentify});
+  for (const bool bytewise : {false, true}) {
+    AckParser parser;
+    std::vector<Ack> acks;
+    Bytes others;
+    if (bytewise) {
+      for (std::uint8_t b : stream) parser.feed(&b, 1, acks, others);
+    } else {
+      parser.feed(stream.data(), stream.size(), acks, others);
+    }
+    ASSERT_EQ(acks.size(), 2u) << bytewise;
+    EXPECT_EQ(acks[1].command, MAGCAL_CMD_IDENTIFY) << bytewise;
+    EXPECT_EQ(others, false_header) << bytewise;
+    EXPECT_TRUE(parser.held().empty()) << bytewise;
+    EXPECT_EQ(parser.counters().bad_crc, 1u) << bytewise;
+  }
+}
+
 // Every single corrupted byte of an ack loses that ack only (the CRC catches it) and never the
 // ack after it: the parser drops one byte and rescans, never skipping a claimed length.
 TEST(AckParser, ACorruptByteLosesOnlyItsOwnAck) {
