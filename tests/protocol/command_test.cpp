@@ -193,6 +193,62 @@ TEST(AckParser, FindsAcksAmongDataFramesAndNoise) {
   EXPECT_EQ(bytewise.counters().bad_header, whole.counters().bad_header);
 }
 
+// A text device that also answers commands: its acks among the lines. Fed raw, the ascii
+// decoder counts the ack as bad lines and loses the line the ack's tail is glued to (the
+// identify ack holds a CR); the stream the parser hands on without its acks decodes every
+// line and nothing else, in one feed or byte by byte.
+TEST(AckParser, HandsOnTheStreamWithoutItsAcksSoATextDecoderSeesOnlyLines) {
+  const Bytes lines = bytes_of("10,20,30\n11,21,31\n");
+  const Bytes after = bytes_of("12,22,32\n13,23,33\n");
+  const Bytes stream =
+      concat({lines, kAckIdentify, after, {0xA5}, kNaks[4].bytes, lines, kAckSelfTest});
+  DecoderOptions ascii;
+  ascii.format = Format::ascii;
+  const Decoded raw = decode(ascii, stream);
+  EXPECT_GT(raw.counters.bad_lines, 0u);  // the problem this parser's output removes
+  EXPECT_LT(raw.samples.size(), 5u);
+
+  const Bytes expected = concat({lines, after, {0xA5}, lines});
+  for (const bool bytewise : {false, true}) {
+    AckParser parser;
+    std::vector<Ack> acks;
+    Bytes others;
+    if (bytewise) {
+      for (std::uint8_t b : stream) parser.feed(&b, 1, acks, others);
+    } else {
+      parser.feed(stream.data(), stream.size(), acks, others);
+    }
+    EXPECT_EQ(acks.size(), 3u) << bytewise;
+    EXPECT_EQ(others, expected) << bytewise;  // a stray sync byte is not an ack's: passed on
+    const Decoded clean = decode(ascii, others);
+    EXPECT_EQ(clean.counters.bad_lines, 1u) << bytewise;  // the stray 0xA5's line only
+    EXPECT_EQ(clean.samples.size(), 5u) << bytewise;
+  }
+}
+
+// A false ack header claiming 17 payload bytes holds a whole NAK and the start of an identify
+// ack before its CRC fails. The NAK found on the rescan has bytes held behind it: they are
+// judged again, so the identify ack after it is found and the false header's bytes handed on.
+TEST(AckParser, AnAckFoundOnARescanKeepsTheBytesHeldBehindIt) {
+  const Bytes false_header = {0xA5, 0x5B, 0x01, 0x11, 0x00, 0x06, 0x05, 0x00};
+  const Bytes stream = concat({false_header, kNaks[4].bytes, kAckIdentify});
+  for (const bool bytewise : {false, true}) {
+    AckParser parser;
+    std::vector<Ack> acks;
+    Bytes others;
+    if (bytewise) {
+      for (std::uint8_t b : stream) parser.feed(&b, 1, acks, others);
+    } else {
+      parser.feed(stream.data(), stream.size(), acks, others);
+    }
+    ASSERT_EQ(acks.size(), 2u) << bytewise;
+    EXPECT_EQ(acks[1].command, MAGCAL_CMD_IDENTIFY) << bytewise;
+    EXPECT_EQ(others, false_header) << bytewise;
+    EXPECT_TRUE(parser.held().empty()) << bytewise;
+    EXPECT_EQ(parser.counters().bad_crc, 1u) << bytewise;
+  }
+}
+
 // Every single corrupted byte of an ack loses that ack only (the CRC catches it) and never the
 // ack after it: the parser drops one byte and rescans, never skipping a claimed length.
 TEST(AckParser, ACorruptByteLosesOnlyItsOwnAck) {
