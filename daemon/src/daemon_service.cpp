@@ -267,7 +267,7 @@ Reply DaemonService::verify(const json& body) {
   try {
     calibration = report::calibration_from_json(stored);
   } catch (const std::invalid_argument& error) {
-    return error_reply(422, "BAD_CALIBRATION", error.what());
+    return error_reply(422, report::to_string(report::InputRefusal::bad_calibration), error.what());
   }
   std::optional<FitSnapshot> snapshot;
   if (body.contains("session") && body["session"].is_string()) {

@@ -41,11 +41,12 @@ std::optional<Reply> DaemonService::request_prior(const json& body, Unit units,
   try {
     prior = report::prior_from_json(std::get<StoredResult>(stored).result);
   } catch (const std::invalid_argument& error) {
-    return error_reply(422, "BAD_PRIOR", "the prior's result: " + std::string(error.what()));
+    return error_reply(422, report::to_string(report::InputRefusal::bad_prior),
+                       "the prior's result: " + std::string(error.what()));
   }
   // K maps the unit it was fitted in: samples in another unit would fit a scaled field.
   if (prior->units != Unit::unknown && prior->units != units)
-    return error_reply(422, "PRIOR_UNITS",
+    return error_reply(422, report::to_string(report::InputRefusal::prior_units),
                        std::string("the prior was fitted in ") + to_string(prior->units) +
                            " and this fit is in " + to_string(units) + " (ask for \"units\": \"" +
                            to_string(prior->units) + "\")");
@@ -71,12 +72,12 @@ std::optional<Reply> convert_samples(std::vector<Eigen::Vector3d>& samples, Unit
   if (from == to) return std::nullopt;
   const auto factor = conversion_factor(from, to);
   if (!factor)
-    return error_reply(422, "UNITS_MISMATCH",
+    return error_reply(422, report::to_string(report::InputRefusal::units_mismatch),
                        std::string("the calibration is in ") + to_string(to) +
                            " and the samples of session '" + session_id + "' in " +
                            to_string(from) + ", which cannot be converted");
   if (const auto i = first_unconvertible(samples, *factor))
-    return error_reply(422, "SAMPLES_OUT_OF_RANGE",
+    return error_reply(422, report::to_string(report::InputRefusal::samples_out_of_range),
                        "sample " + std::to_string(*i) + " of session '" + session_id +
                            "' is too large to convert from " + to_string(from) + " to " +
                            to_string(to) + " (it would be infinite)");

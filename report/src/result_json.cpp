@@ -113,4 +113,47 @@ json refusal_to_json(const fit::FitRefusal& refusal) {
   return error_json(fit::to_string(refusal.code), refusal.message);
 }
 
+namespace {
+
+// A prior, a calibration and the units are the request's and the store's, the same for every
+// rotation; only a sample too large to convert is the samples'.
+struct InputRefusalRow {
+  InputRefusal refusal;
+  const char* code;
+  bool depends_on_samples;
+};
+constexpr InputRefusalRow kInputRefusals[] = {
+    {InputRefusal::bad_prior, "BAD_PRIOR", false},
+    {InputRefusal::prior_units, "PRIOR_UNITS", false},
+    {InputRefusal::units_mismatch, "UNITS_MISMATCH", false},
+    {InputRefusal::samples_out_of_range, "SAMPLES_OUT_OF_RANGE", true},
+    {InputRefusal::bad_calibration, "BAD_CALIBRATION", false},
+};
+
+}  // namespace
+
+const char* to_string(InputRefusal refusal) {
+  for (const InputRefusalRow& row : kInputRefusals)
+    if (row.refusal == refusal) return row.code;
+  return "BAD_INPUT";
+}
+
+bool refusal_depends_on_samples(const std::string& code) {
+  if (const auto fit_code = fit::parse_refusal_code(code))
+    return fit::depends_on_samples(*fit_code);
+  for (const InputRefusalRow& row : kInputRefusals)
+    if (code == row.code) return row.depends_on_samples;
+  if (const auto refusal = parse_export_refusal(code)) return depends_on_samples(*refusal);
+  return true;
+}
+
+std::string setup_refusal_names() {
+  std::string out = fit::refusal_names(false);
+  for (const InputRefusalRow& row : kInputRefusals)
+    if (!row.depends_on_samples) out += (out.empty() ? "" : ", ") + std::string(row.code);
+  const std::string exports = export_refusal_names(false);
+  if (!exports.empty()) out += (out.empty() ? "" : ", ") + exports;
+  return out;
+}
+
 }  // namespace magcal::report

@@ -211,6 +211,12 @@ const char* to_string(Form form);
 const char* to_string(Verdict verdict);
 const char* to_string(IssueCode code);    // "LOW_COVERAGE", ...
 const char* to_string(RefusalCode code);  // "TOO_FEW_SAMPLES", ...
+std::optional<RefusalCode> parse_refusal_code(const std::string& text);
+// True when the refusal judges the samples, so another rotation of the unit may fit; false when
+// it follows from the options alone (INVALID_OPTION) and refuses every rotation alike.
+bool depends_on_samples(RefusalCode code);
+// The codes whose depends_on_samples() is `depends`, as printed: "INVALID_OPTION".
+std::string refusal_names(bool depends);
 std::optional<Model> parse_model(const std::string& text);
 std::optional<Form> parse_form(const std::string& text);
 // What parse_model and parse_form take, as printed: "auto, offset, diagonal, full".

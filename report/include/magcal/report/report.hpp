@@ -54,6 +54,25 @@ nlohmann::json error_json(const std::string& code, const std::string& message);
 // error_json() for a refusal.
 nlohmann::json refusal_to_json(const fit::FitRefusal& refusal);
 
+// The daemon's own 422s of what a fit or a verification takes besides the samples (web/API.md).
+// One table (result_json.cpp) gives each its spelling and whether it follows from the samples.
+enum class InputRefusal {
+  bad_prior,             // BAD_PRIOR: the prior's stored result holds no usable calibration
+  prior_units,           // PRIOR_UNITS: the prior was fitted in another unit than this fit
+  units_mismatch,        // UNITS_MISMATCH: no factor relates the calibration's and samples' units
+  samples_out_of_range,  // SAMPLES_OUT_OF_RANGE: a sample would be infinite in the other unit
+  bad_calibration,       // BAD_CALIBRATION: the stored result to verify holds no calibration
+};
+const char* to_string(InputRefusal refusal);
+
+// Whether another rotation of the unit can change a refusal of a fit, a verification or an
+// export (any code above, fit's RefusalCode or ExportRefusal): true for a code none of those
+// tables knows, since turning the unit again costs time, never a wrong pass.
+bool refusal_depends_on_samples(const std::string& code);
+// Every code of those tables that does not depend on the samples, as printed: "INVALID_OPTION,
+// BAD_PRIOR, ...".
+std::string setup_refusal_names();
+
 enum class ExportFormat { json, c, ardupilot, px4 };
 std::optional<ExportFormat> parse_export_format(const std::string& text);
 // What parse_export_format (but `except`) takes, as printed: "json, c, ardupilot, px4".
