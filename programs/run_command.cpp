@@ -5,8 +5,8 @@
 // (a rotation ended by anything but its coverage target or --timeout), could not fit or verify,
 // or the export refused, 2 error (or Ctrl-C, after the session was stopped). With --until-pass,
 // a unit that fails or is not completed is turned again, up to --attempts times; the status is
-// the last attempt's. An export refusal no rotation can change (report's refusal table) ends
-// the run at once.
+// the last attempt's. A refusal of the fit, the verification or the export that no rotation can
+// change (report's refusal tables) ends the run at once.
 #include <fcntl.h>
 #include <signal.h>
 #include <unistd.h>
@@ -32,6 +32,7 @@
 #include "export_option_rows.hpp"
 #include "magcal/cli/daemon_rows.hpp"
 #include "magcal/cli/option_table.hpp"
+#include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
 
 namespace magcal::programs {
@@ -54,8 +55,9 @@ constexpr const char* kRunAbout =
     "completed (the session was stopped by something other than the coverage target or\n"
     "--timeout: another client's /stop, a daemon restart, max_samples or duration), could not\n"
     "fit or verify, or the export refused (the daemon's code on stderr); 2 error; Ctrl-C stops\n"
-    "the session and exits 2. With --until-pass the status is the last attempt's; an export\n"
-    "refusal that does not depend on the samples ends the run at once, exit 1:";
+    "the session and exits 2. With --until-pass the status is the last attempt's; a refusal\n"
+    "of the fit, the verification or the export that does not depend on the samples (the\n"
+    "setup's: an option, the prior, the units) ends the run at once, exit 1:";
 
 // Set by SIGINT/SIGTERM; the wait loop notices it within one poll.
 std::atomic<bool> g_interrupted{false};
@@ -298,11 +300,41 @@ struct Attempt {
   std::optional<std::string> final_reason;
 };
 
+// The reason --until-pass ends at once when `reply`, a 422 of the daemon, refuses what no new
+// rotation can change (report's refusal tables: a bad option, a prior or units of the setup, an
+// export the target never takes); nullopt for a refusal of the samples or a code not known here.
+std::optional<std::string> setup_refusal(const json& reply, const char* what) {
+  const json* error = reply.is_object() && reply.contains("error") ? &reply["error"] : nullptr;
+  const std::string code = error != nullptr && error->is_object() && error->contains("code") &&
+                                   (*error)["code"].is_string()
+                               ? (*error)["code"].get<std::string>()
+                               : std::string();
+  if (code.empty() || report::refusal_depends_on_samples(code)) return std::nullopt;
+  return std::string("the ") + what + " refusal " + code +
+         " does not depend on the samples: no rotation can change it";
+}
+
+// Names the failing checks of an acceptance object on stderr, with the reason a check gives;
+// false.
+bool report_failed_checks(const json& acceptance) {
+  for (const json& check : acceptance.value("checks", json::array())) {
+    if (check.value("pass", false)) continue;
+    const std::string reason = check.value("reason", std::string());
+    std::fprintf(stderr, "magcal run: acceptance failed: %s (value %s, limit %s)%s%s\n",
+                 check.value("name", "?").c_str(), check["value"].dump().c_str(),
+                 check["limit"].dump().c_str(), reason.empty() ? "" : ": ", reason.c_str());
+  }
+  return false;
+}
+
 // Names the failing checks on stderr; true when the reply passed. Without acceptance limits
 // (none in magcald's config or --fit-body) a fit passes unless its own verdict is poor: a rig
 // script that sets no limits must not pass a unit the fit itself calls poor.
 bool report_acceptance(const json& reply, const json& fit) {
   if (!reply.contains("acceptance")) {
+    // With no limits, the checks every verification is judged by (field_mismatch) still hold.
+    const json judged = report::evaluate_acceptance(reply, report::AcceptanceLimits{});
+    if (!judged.value("pass", false)) return report_failed_checks(judged);
     const json quality = fit.value("quality", json::object());
     if (quality.value("verdict", std::string()) != "poor") return true;
     std::string why;
@@ -313,12 +345,7 @@ bool report_acceptance(const json& reply, const json& fit) {
     return false;
   }
   if (reply["acceptance"].value("pass", false)) return true;
-  for (const json& check : reply["acceptance"]["checks"])
-    if (!check.value("pass", false))
-      std::fprintf(stderr, "magcal run: acceptance failed: %s (value %s, limit %s)\n",
-                   check.value("name", "?").c_str(), check["value"].dump().c_str(),
-                   check["limit"].dump().c_str());
-  return false;
+  return report_failed_checks(reply["acceptance"]);
 }
 
 // One unit, once: a rotation, the fit, its export, optionally a second rotation and its
@@ -332,7 +359,7 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
   const json fit = daemon.request_json("POST", "/fit", options.fit_body, &status);
   if (status == 422) {
     std::fprintf(stderr, "magcal run: cannot calibrate: %s\n", error_text(fit).c_str());
-    return {1, fit, {}, "the fit was refused", std::nullopt};
+    return {1, fit, {}, "the fit was refused", setup_refusal(fit, "fit")};
   }
   if (status != 200) throw Failure{2, "POST /fit: " + error_text(fit)};
   // POST /fit fits the daemon's current session: one another client started after this
@@ -357,17 +384,7 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
       const json refusal = json::parse(text, nullptr, false);
       const std::string why = refusal.is_discarded() ? text : error_text(refusal);
       std::fprintf(stderr, "magcal run: export refused (%s)\n", why.c_str());
-      Attempt refused{1, fit, {}, "the export was refused", std::nullopt};
-      // A code this client does not know is taken as sample-dependent: turning again costs
-      // time, never a wrong pass.
-      const std::string refusal_code =
-          refusal.is_object() && refusal.contains("error") && refusal["error"].is_object()
-              ? refusal["error"].value("code", std::string())
-              : std::string();
-      const auto reason = report::parse_export_refusal(refusal_code);
-      if (reason && !report::depends_on_samples(*reason))
-        refused.final_reason = "the export refusal " + refusal_code +
-                               " does not depend on the samples: no rotation can change it";
+      Attempt refused{1, fit, {}, "the export was refused", setup_refusal(refusal, "export")};
       return refused;
     }
     if (code != 200) {
@@ -393,7 +410,11 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
     attempt.reply = daemon.request_json("POST", "/verify", body, &status);
     if (status == 422) {
       std::fprintf(stderr, "magcal run: cannot verify: %s\n", error_text(attempt.reply).c_str());
-      return {1, attempt.reply, {}, "the verification was refused", std::nullopt};
+      return {1,
+              attempt.reply,
+              {},
+              "the verification was refused",
+              setup_refusal(attempt.reply, "verification")};
     }
     if (status != 200) throw Failure{2, "POST /verify: " + error_text(attempt.reply)};
   }
@@ -433,8 +454,8 @@ int run(int argc, char** argv) {
   const RunOptions options = parse_arguments(argc, argv);
   if (options.help) {
     std::fputs(
-        (std::string(kRunUsageLine) + "\n\n" + kRunAbout + " " +
-         report::export_refusal_names(false) + ".\n\noptions:\n" + cli::options_help(run_options()))
+        (std::string(kRunUsageLine) + "\n\n" + kRunAbout + " " + report::setup_refusal_names() +
+         ".\n\noptions:\n" + cli::options_help(run_options()))
             .c_str(),
         stdout);
     return 0;

@@ -148,6 +148,31 @@ const NumericCheck kAcceptanceChecks[] = {
 constexpr const char* kVerdictsCheck = "verdicts";
 constexpr const char* kVerdictNames[] = {"good", "marginal", "poor"};
 
+// The check a verification's field_mismatch fails, set or not: its value the ratio (mean distance
+// or the sphere's radius over the target field) furthest from 1, its reason the verify message.
+constexpr const char* kFieldMismatchCheck = "field_mismatch";
+std::optional<json> field_mismatch_check(const json& result) {
+  const json* mismatch = find(result, {"field_mismatch"});
+  if (mismatch == nullptr || !mismatch->is_object()) return std::nullopt;
+  json row = {{"name", kFieldMismatchCheck}, {"unit", kCalibrated}, {"value", nullptr}};
+  double furthest = 0;
+  for (const char* key : {"ratio", "radius_ratio"}) {
+    const Reading ratio = number_at(*mismatch, {key});
+    if (!ratio.value || !(*ratio.value > 0) || !std::isfinite(*ratio.value)) continue;
+    const double off = std::abs(std::log(*ratio.value));
+    if (row["value"].is_null() || off > furthest) row["value"] = *ratio.value;
+    furthest = std::max(furthest, off);
+  }
+  const Reading limit = number_at(*mismatch, {"limit"});
+  row["limit"] = limit.value ? json(*limit.value) : json(nullptr);
+  const json* message = find(*mismatch, {"message"});
+  row["reason"] = message != nullptr && message->is_string()
+                      ? message->get<std::string>()
+                      : std::string("the calibrated field is not the calibration's");
+  row["pass"] = false;
+  return row;
+}
+
 const NumericCheck* find_check(const std::string& name) {
   for (const NumericCheck& check : kAcceptanceChecks)
     if (name == check.name) return &check;
@@ -411,6 +436,11 @@ json evaluate_acceptance(const json& result, const AcceptanceLimits& limits) {
       all_pass = all_pass && pass;
       checks.push_back(std::move(row));
     }
+  }
+  // A field mismatch fails whatever the limits: the residuals then measure a unit mix-up.
+  if (auto row = field_mismatch_check(result)) {
+    all_pass = false;
+    checks.push_back(std::move(*row));
   }
   return {{"pass", all_pass}, {"checks", std::move(checks)}};
 }
