@@ -296,6 +296,26 @@ TEST(ExportRefusals, EachCodeParsesBackAndOnlyTheUnitsRefusalIgnoresTheSamples) 
   EXPECT_EQ(export_refusal_names(false), "UNITS_NOT_PHYSICAL");
 }
 
+// Every refusal a run can meet, judged by the table that spells it: the setup's (an option, the
+// prior, the units) no rotation changes, the samples' a new rotation may; a code none knows is
+// taken as the samples' (turning again costs time, never a wrong pass).
+TEST(Refusals, OnlyTheSetupsRefusalsIgnoreTheSamples) {
+  for (const char* setup : {"INVALID_OPTION", "BAD_PRIOR", "PRIOR_UNITS", "UNITS_MISMATCH",
+                            "BAD_CALIBRATION", "UNITS_NOT_PHYSICAL"})
+    EXPECT_FALSE(refusal_depends_on_samples(setup)) << setup;
+  for (const char* samples : {"TOO_FEW_SAMPLES", "NON_FINITE_INPUT", "DEGENERATE_GEOMETRY",
+                              "NOT_AN_ELLIPSOID", "NUMERICAL_FAILURE", "SAMPLES_OUT_OF_RANGE",
+                              "ARDUPILOT_LIMITS", "PX4_LIMITS", "NOT_A_FLOAT", "SOMETHING_NEW"})
+    EXPECT_TRUE(refusal_depends_on_samples(samples)) << samples;
+  EXPECT_EQ(setup_refusal_names(),
+            "INVALID_OPTION, BAD_PRIOR, PRIOR_UNITS, UNITS_MISMATCH, BAD_CALIBRATION, "
+            "UNITS_NOT_PHYSICAL");
+  EXPECT_EQ(to_string(InputRefusal::prior_units), std::string("PRIOR_UNITS"));
+  EXPECT_EQ(magcal::fit::parse_refusal_code("INVALID_OPTION"),
+            magcal::fit::RefusalCode::invalid_option);
+  EXPECT_FALSE(magcal::fit::parse_refusal_code("BAD_PRIOR").has_value());
+}
+
 // PX4's checks: an offset beyond 1.3 G (its calibration warns of saturation) or a field
 // outside the 0.05..0.85 G its EKF2 takes for Earth's is refused. Samples in uT fitted as if
 // they were gauss (field 48 "G") or mG (0.048 G) are the unit mistakes this catches.

@@ -251,3 +251,34 @@ TEST(Acceptance, TextReadsOnlyTheAcceptanceSectionOfADaemonConfig) {
   const json round_trip = magcal::report::acceptance_limits_json(limits);
   EXPECT_EQ(round_trip["coverage_min"], 0.8);
 }
+
+// A verification with field_mismatch (a likely unit mix-up) fails acceptance whatever the
+// limits, none included, with the verify message as its reason and the ratio furthest from 1
+// as its value; one without it is judged by its limits alone.
+TEST(Acceptance, AFieldMismatchFailsEveryVerificationAndNamesTheReason) {
+  json mismatched = result(0.01, 0.9);
+  mismatched["field_mismatch"] = {{"ratio", 0.9},
+                                  {"radius_ratio", 0.004},
+                                  {"limit", 2.0},
+                                  {"message", "most likely in another unit"}};
+  for (const AcceptanceLimits& limits : {AcceptanceLimits{}, [] {
+                                           AcceptanceLimits l;
+                                           l.coverage_min = 0.5;
+                                           return l;
+                                         }()}) {
+    const json a = evaluate_acceptance(mismatched, limits);
+    EXPECT_FALSE(a["pass"]) << a.dump(2);
+    const json* row = check(a, "field_mismatch");
+    ASSERT_NE(row, nullptr) << a.dump(2);
+    EXPECT_FALSE((*row)["pass"]);
+    EXPECT_EQ((*row)["value"], 0.004);
+    EXPECT_EQ((*row)["limit"], 2.0);
+    EXPECT_EQ((*row)["reason"], "most likely in another unit");
+  }
+  AcceptanceLimits coverage;
+  coverage.coverage_min = 0.5;
+  const json clean = evaluate_acceptance(result(0.01, 0.9), coverage);
+  EXPECT_TRUE(clean["pass"]) << clean.dump(2);
+  EXPECT_EQ(check(clean, "field_mismatch"), nullptr);
+  EXPECT_TRUE(evaluate_acceptance(result(0.01, 0.9), {})["pass"]);
+}

@@ -912,6 +912,96 @@ TEST_F(Rig, UntilPassEndsAtOnceOnAnExportRefusalNoRotationCanChange) {
   EXPECT_FALSE(fs::exists(exported));
 }
 
+// A fit refusal of the setup ends --until-pass after one rotation, as an export one does: a
+// prior fitted in another unit (PRIOR_UNITS) refuses every rotation alike, exit 1 with the
+// reason; a prior that does not exist is the daemon's 404, an error, exit 2. A refusal of the
+// samples (too few of them: the timeout stops a slow bridge's rotation at a few) is turned again.
+TEST_F(Rig, UntilPassEndsAtOnceOnAFitRefusalOfTheSetupAndRetriesOneOfTheSamples) {
+  auto daemon = rig_daemon("sim:rate=500,seed=60", config());
+  ASSERT_EQ(
+      run(rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "60", "--quiet"}), dir_.path())
+          .exit_code,
+      0);
+  const auto units = run(rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "60", "--quiet",
+                                           "--until-pass", "--attempts", "3", "--fit-body",
+                                           R"({"prior": "latest", "units": "gauss"})"}),
+                         dir_.path());
+  EXPECT_EQ(units.exit_code, 1) << units.err;
+  EXPECT_NE(units.err.find("cannot calibrate: PRIOR_UNITS: "), std::string::npos) << units.err;
+  EXPECT_NE(units.err.find("attempt 1 of 3: the fit refusal PRIOR_UNITS does not depend on the "
+                           "samples"),
+            std::string::npos)
+      << units.err;
+  EXPECT_EQ(units.err.find("turn the unit again"), std::string::npos) << units.err;
+  EXPECT_EQ(json::parse(units.out)["error"]["code"], "PRIOR_UNITS");
+  EXPECT_EQ(daemon->get("/sessions").json()["sessions"].size(), 2u);  // one rotation, not three
+
+  const auto missing =
+      run(rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "60", "--quiet", "--until-pass",
+                            "--attempts", "3", "--fit-body", R"({"prior": "no-such-session"})"}),
+          dir_.path());
+  EXPECT_EQ(missing.exit_code, 2) << missing.err;
+  EXPECT_NE(missing.err.find("NO_RESULT"), std::string::npos) << missing.err;
+  EXPECT_EQ(daemon->get("/sessions").json()["sessions"].size(), 3u);
+
+  // 15 Hz for 0.2 s: a handful of samples, fewer than the 10 the smallest model needs.
+  auto slow = rig_daemon("sim:rate=15,seed=61", config());
+  const auto few =
+      run(rig_run(*slow, {"--timeout", "0.2", "--until-pass", "--attempts", "2"}), dir_.path());
+  EXPECT_EQ(few.exit_code, 1) << few.err;
+  EXPECT_NE(few.err.find("TOO_FEW_SAMPLES"), std::string::npos) << few.err;
+  EXPECT_NE(few.err.find("attempt 1 of 2 did not pass; turn the unit again"), std::string::npos)
+      << few.err;
+  EXPECT_EQ(slow->get("/sessions").json()["sessions"].size(), 2u);
+}
+
+// A verification rotation whose field is a third of the calibration's (what samples in another
+// unit give) is a field mismatch, and `magcal run --verify` fails it, exit 3 with the reason,
+// even with no acceptance limits anywhere, where the fit's good verdict alone would pass. The
+// test is the bridge: the first rotation is the default unit, the second the weak field.
+TEST_F(Rig, MagcalRunVerifyFailsAFieldMismatchEvenWithoutLimits) {
+  write_text(config(), "");
+  PtyPair pty;
+  Bridge unit(62);
+  magcal::sim::SimOptions weak_options;
+  weak_options.seed = 63;
+  weak_options.format = magcal::protocol::Format::binary;
+  weak_options.truth.field_ut = 16;
+  Bridge weak(weak_options);
+  auto daemon = rig_daemon(pty.slave_path(), config(), {}, {"--format", "binary"});
+  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
+  const pid_t pid = spawn(
+      rig_run(*daemon, {"--verify", "--until-coverage", "0.8", "--timeout", "600", "--quiet"}),
+      dir_.path());
+  // Sends `bridge`'s frames, fifty at a time, until session `id` has stopped at its target.
+  const auto turn_until_stopped = [&](Bridge& bridge, const std::string& id) {
+    return wait_until(
+        [&] {
+          const json session = daemon->status().value("session", json());
+          if (session.value("id", "") == id && session.value("state", "") != "collecting")
+            return true;
+          bridge.send(pty, 50);
+          return false;
+        },
+        60s);
+  };
+  std::vector<std::string> seen;
+  ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
+  ASSERT_TRUE(turn_until_stopped(unit, seen.back())) << daemon->status().dump();
+  ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
+  ASSERT_TRUE(turn_until_stopped(weak, seen.back())) << daemon->status().dump();
+  const RunResult r = finish(pid, dir_.path());
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("acceptance failed: field_mismatch"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("another unit"), std::string::npos) << r.err;
+  const json reply = json::parse(r.out);
+  ASSERT_TRUE(reply.contains("field_mismatch")) << r.out;
+  EXPECT_LT(reply["field_mismatch"]["ratio"].get<double>(), 0.5) << r.out;
+  // The fit itself was good: only the verification failed.
+  const json fit = daemon->get("/sessions/" + seen.front() + "/result").json();
+  EXPECT_NE(fit["quality"]["verdict"], "poor") << fit.dump(2);
+}
+
 // The client reads a token file by magcald's rules: a Windows line end is trimmed, a file group
 // or others may write is refused. Run as an unprivileged user: root would read any file.
 TEST_F(Rig, MagcalRunReadsTheTokenFileAsMagcaldDoes) {

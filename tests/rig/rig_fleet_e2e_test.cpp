@@ -351,6 +351,22 @@ TEST_F(Fleet, AVerifyOfACalibrationInAnotherUnitThanItsResultSaysIsAFieldMismatc
   const std::string message = m["field_mismatch"]["message"];
   EXPECT_NE(message.find("another unit"), std::string::npos) << message;
   EXPECT_NE(message.find("it is in gauss"), std::string::npos) << message;
+  // The mix-up fails acceptance, with the reason named, by limits the rest of it passes (the
+  // config's cleared: the tiny sphere fails radius_min).
+  const json lenient = {{"radius_std_max", 10},
+                        {"center_max", nullptr},
+                        {"radius_min", nullptr},
+                        {"radius_max", nullptr},
+                        {"coverage_min", nullptr}};
+  const auto judged =
+      d->post("/verify", json{{"calibration", mislabelled}, {"acceptance", lenient}}.dump());
+  ASSERT_EQ(judged.status, 200) << judged.body;
+  const json acceptance = judged.json()["acceptance"];
+  EXPECT_FALSE(acceptance["pass"]) << acceptance.dump(2);
+  EXPECT_EQ(failing_checks(acceptance), std::vector<std::string>{"field_mismatch"});
+  EXPECT_NE(acceptance["checks"].back()["reason"].get<std::string>().find("another unit"),
+            std::string::npos)
+      << acceptance.dump(2);
   // Stored like any verification, the mismatch with it.
   const json kept = json::parse(read_text(state() / "sessions" / rotation / "verification.json"));
   EXPECT_TRUE(kept["verification"].contains("field_mismatch")) << kept.dump(2);
@@ -359,6 +375,10 @@ TEST_F(Fleet, AVerifyOfACalibrationInAnotherUnitThanItsResultSaysIsAFieldMismatc
   const auto clean = d->post("/verify", R"({"calibration": "latest"})");
   ASSERT_EQ(clean.status, 200) << clean.body;
   EXPECT_FALSE(clean.json().contains("field_mismatch")) << clean.body;
+  const auto passed =
+      d->post("/verify", json{{"calibration", "latest"}, {"acceptance", lenient}}.dump());
+  ASSERT_EQ(passed.status, 200) << passed.body;
+  EXPECT_TRUE(passed.json()["acceptance"]["pass"]) << passed.body;
 
   const std::string url = "http://127.0.0.1:" + std::to_string(d->port());
   const auto four =

@@ -68,6 +68,8 @@ nlohmann::json acceptance_limits_json(const AcceptanceLimits& limits);
 // {"pass": bool, "checks": [{"name", "value", "limit", "pass"}, ...]} for the set limits, in
 // table order. A value the result cannot give (e.g. µT for a result in counts) is null, fails,
 // and the check carries "reason". Never NaN: a non-finite value is null with a reason too.
+// A verification with "field_mismatch" fails whatever the limits (none included): a last check
+// "field_mismatch" with the ratio furthest from 1, the limit and the message as its reason.
 nlohmann::json evaluate_acceptance(const nlohmann::json& result, const AcceptanceLimits& limits);
 
 // The names of the checks, in table order (docs and usage texts list them from here).
