@@ -917,6 +917,11 @@ TEST_F(Rig, UntilPassEndsAtOnceOnAnExportRefusalNoRotationCanChange) {
 // reason; a prior that does not exist is the daemon's 404, an error, exit 2. A refusal of the
 // samples (too few of them: the timeout stops a slow bridge's rotation at a few) is turned again.
 TEST_F(Rig, UntilPassEndsAtOnceOnAFitRefusalOfTheSetupAndRetriesOneOfTheSamples) {
+  const auto help = run({MAGCAL_PATH, "run", "--help"}, dir_.path());
+  EXPECT_NE(help.out.find("ends the run at once, exit 1: INVALID_OPTION, BAD_PRIOR, PRIOR_UNITS, "
+                          "UNITS_MISMATCH, BAD_CALIBRATION, UNITS_NOT_PHYSICAL.\n"),
+            std::string::npos)
+      << help.out;
   auto daemon = rig_daemon("sim:rate=500,seed=60", config());
   ASSERT_EQ(
       run(rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "60", "--quiet"}), dir_.path())
