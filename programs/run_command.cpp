@@ -50,7 +50,9 @@ constexpr const char* kRunAbout =
     "What passes: the result's acceptance, from magcald's [acceptance] config and --fit-body's\n"
     "\"acceptance\" (key by key). With no limits set in either, any fit whose verdict is not\n"
     "poor passes, however short the rotation (--timeout cuts it): a rig sets at least\n"
-    "coverage_min.\n"
+    "coverage_min. With --verify, a field_mismatch (the second rotation's calibrated field\n"
+    "more than 2 times off the target: most likely samples in another unit) fails, limits\n"
+    "or none, the reason on stderr.\n"
     "Exit status: 0 pass, 3 fail (the acceptance, or without limits a poor verdict), 1 not\n"
     "completed (the session was stopped by something other than the coverage target or\n"
     "--timeout: another client's /stop, a daemon restart, max_samples or duration), could not\n"
@@ -454,7 +456,7 @@ int run(int argc, char** argv) {
   const RunOptions options = parse_arguments(argc, argv);
   if (options.help) {
     std::fputs(
-        (std::string(kRunUsageLine) + "\n\n" + kRunAbout + " " + report::setup_refusal_names() +
+        (std::string(kRunUsageLine) + "\n\n" + kRunAbout + "\n" + report::setup_refusal_names() +
          ".\n\noptions:\n" + cli::options_help(run_options()))
             .c_str(),
         stdout);

@@ -918,7 +918,7 @@ TEST_F(Rig, UntilPassEndsAtOnceOnAnExportRefusalNoRotationCanChange) {
 // samples (too few of them: the timeout stops a slow bridge's rotation at a few) is turned again.
 TEST_F(Rig, UntilPassEndsAtOnceOnAFitRefusalOfTheSetupAndRetriesOneOfTheSamples) {
   const auto help = run({MAGCAL_PATH, "run", "--help"}, dir_.path());
-  EXPECT_NE(help.out.find("ends the run at once, exit 1: INVALID_OPTION, BAD_PRIOR, PRIOR_UNITS, "
+  EXPECT_NE(help.out.find("ends the run at once, exit 1:\nINVALID_OPTION, BAD_PRIOR, PRIOR_UNITS, "
                           "UNITS_MISMATCH, BAD_CALIBRATION, UNITS_NOT_PHYSICAL.\n"),
             std::string::npos)
       << help.out;
