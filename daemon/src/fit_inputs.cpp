@@ -2,6 +2,7 @@
 // names, and the identity of the session (which unit, which bridge) written into its result.
 #include "daemon_service.hpp"
 #include "device_identity.hpp"
+#include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 
 namespace magcal::daemon {
