@@ -130,69 +130,88 @@ Reply DaemonService::stop_session() {
   return json_reply(200, std::move(*session));
 }
 
+// The unit a session's samples are stored in: its own, recorded at its start (a restart under
+// another --units keeps it), or the device's for a session older than that record.
+Unit DaemonService::stored_unit_of(const FitSnapshot& snapshot) const {
+  if (const auto unit = parse_unit(snapshot.units); unit && *unit != Unit::unknown) return *unit;
+  return device_.sample_units();
+}
+
+std::optional<Reply> DaemonService::fit_request(const json& body, fit::FitOptions& options,
+                                                std::optional<Unit>& units) const {
+  if (body.is_null()) return std::nullopt;
+  if (!body.is_object()) return error_reply(400, "BAD_REQUEST", "the body must be a JSON object");
+  if (auto error = unknown_key(body, {"model", "form", "field", "units", "acceptance", "prior"}))
+    return *error;
+  if (body.contains("units") && !body["units"].is_null()) {
+    units = body["units"].is_string() ? parse_unit(body["units"].get<std::string>()) : std::nullopt;
+    if (!units || *units == Unit::unknown)
+      return error_reply(400, "BAD_REQUEST", "units must be one of " + unit_names());
+  }
+  if (body.contains("model") && !body["model"].is_null()) {
+    const auto model = body["model"].is_string()
+                           ? fit::parse_model(body["model"].get<std::string>())
+                           : std::nullopt;
+    if (!model)
+      return error_reply(400, "BAD_REQUEST", "model must be one of " + fit::model_names());
+    options.model = *model;
+  }
+  if (body.contains("form") && !body["form"].is_null()) {
+    const auto form =
+        body["form"].is_string() ? fit::parse_form(body["form"].get<std::string>()) : std::nullopt;
+    if (!form) return error_reply(400, "BAD_REQUEST", "form must be one of " + fit::form_names());
+    options.form = *form;
+  }
+  if (body.contains("field") && !body["field"].is_null()) {
+    // K scales with 1/field: outside this range its entries leave what a float (the C
+    // export) or the result's 9 significant digits can carry.
+    if (!positive_finite(body["field"]) || body["field"].get<double>() < kMinTargetField ||
+        body["field"].get<double>() > kMaxTargetField)
+      return error_reply(400, "BAD_REQUEST", "field must be a number from 0.001 to 1000000");
+    options.field = body["field"].get<double>();
+  }
+  return std::nullopt;
+}
+
+std::optional<Reply> DaemonService::fit_units(Unit stored, std::optional<Unit> requested,
+                                              Unit& units) const {
+  if (!requested) {
+    // The daemon's unit, which the stored samples may lack (a session in counts).
+    units = conversion_factor(stored, device_.sample_units()) ? device_.sample_units() : stored;
+    return std::nullopt;
+  }
+  units = *requested;
+  if (conversion_factor(stored, *requested)) return std::nullopt;
+  // Advice names the option output_units follows for this format: --units for frames,
+  // --input-units for ascii lines, which only the user can say the unit of.
+  const protocol::Format format = device_.sample_format();
+  const std::string option = protocol::units_option(format);
+  const std::string wanted = to_string(*requested);
+  const std::string advice = format == protocol::Format::ascii
+                                 ? "the device sends ascii lines, in " +
+                                       std::string(to_string(device_.sample_units())) + " by " +
+                                       option + ": start magcald with " + option + " " + wanted +
+                                       " if they carry " + wanted
+                                 : "start magcald with " + option + " " + wanted;
+  return error_reply(409, "UNITS_UNAVAILABLE",
+                     std::string("the samples are stored in ") + to_string(stored) +
+                         " and cannot be converted to " + wanted + " (" + advice + ")");
+}
+
 Reply DaemonService::fit(const json& body) {
   fit::FitOptions options;
-  // The samples are in the device reader's unit (binary frames converted by their own gain).
-  const Unit stored_units = device_.sample_units();
-  options.units = stored_units;
-  if (!body.is_null()) {
-    if (!body.is_object()) return error_reply(400, "BAD_REQUEST", "the body must be a JSON object");
-    if (auto error = unknown_key(body, {"model", "form", "field", "units", "acceptance", "prior"}))
-      return *error;
-    if (body.contains("units") && !body["units"].is_null()) {
-      const auto units =
-          body["units"].is_string() ? parse_unit(body["units"].get<std::string>()) : std::nullopt;
-      if (!units || *units == Unit::unknown)
-        return error_reply(400, "BAD_REQUEST", "units must be one of " + unit_names());
-      if (!conversion_factor(stored_units, *units)) {
-        // Advice names the option output_units follows for this format: --units for frames,
-        // --input-units for ascii lines, which only the user can say the unit of.
-        const protocol::Format format = device_.sample_format();
-        const std::string option = protocol::units_option(format);
-        const std::string wanted = to_string(*units);
-        const std::string advice = format == protocol::Format::ascii
-                                       ? "the device sends ascii lines, in " +
-                                             std::string(to_string(stored_units)) + " by " +
-                                             option + ": start magcald with " + option + " " +
-                                             wanted + " if they carry " + wanted
-                                       : "start magcald with " + option + " " + wanted;
-        return error_reply(409, "UNITS_UNAVAILABLE",
-                           std::string("the samples are stored in ") + to_string(stored_units) +
-                               " and cannot be converted to " + wanted + " (" + advice + ")");
-      }
-      options.units = *units;
-    }
-    if (body.contains("model") && !body["model"].is_null()) {
-      const auto model = body["model"].is_string()
-                             ? fit::parse_model(body["model"].get<std::string>())
-                             : std::nullopt;
-      if (!model)
-        return error_reply(400, "BAD_REQUEST", "model must be one of " + fit::model_names());
-      options.model = *model;
-    }
-    if (body.contains("form") && !body["form"].is_null()) {
-      const auto form = body["form"].is_string() ? fit::parse_form(body["form"].get<std::string>())
-                                                 : std::nullopt;
-      if (!form) return error_reply(400, "BAD_REQUEST", "form must be one of " + fit::form_names());
-      options.form = *form;
-    }
-    if (body.contains("field") && !body["field"].is_null()) {
-      // K scales with 1/field: outside this range its entries leave what a float (the C
-      // export) or the result's 9 significant digits can carry.
-      if (!positive_finite(body["field"]) || body["field"].get<double>() < kMinTargetField ||
-          body["field"].get<double>() > kMaxTargetField)
-        return error_reply(400, "BAD_REQUEST", "field must be a number from 0.001 to 1000000");
-      options.field = body["field"].get<double>();
-    }
-  }
+  std::optional<Unit> requested_units;
+  if (auto error = fit_request(body, options, requested_units)) return *error;
   report::AcceptanceLimits limits;
   if (auto error = request_acceptance(body, limits)) return *error;
-  std::optional<report::StoredPrior> prior;
-  std::string prior_session;
-  if (auto error = request_prior(body, options.units, prior, prior_session)) return *error;
   auto snapshot = store_.snapshot();
   if (!snapshot)
     return error_reply(409, "NO_SESSION", "there is no session to fit; POST /start first");
+  const Unit stored_units = stored_unit_of(*snapshot);
+  if (auto error = fit_units(stored_units, requested_units, options.units)) return *error;
+  std::optional<report::StoredPrior> prior;
+  std::string prior_session;
+  if (auto error = request_prior(body, options.units, prior, prior_session)) return *error;
   if (auto refused =
           convert_samples(snapshot->samples, stored_units, options.units, snapshot->session_id))
     return *refused;
@@ -202,7 +221,9 @@ Reply DaemonService::fit(const json& body) {
   if (!outcome.ok()) return json_reply(422, report::refusal_to_json(*outcome.refusal));
   report::ResultContext context;
   context.units = options.units;
-  context.chip = protocol::to_string(device_.sample_chip());
+  // The session's chip decides an export's frame: the device may have changed since.
+  context.chip =
+      snapshot->chip.empty() ? protocol::to_string(device_.sample_chip()) : snapshot->chip;
   json result = report::result_to_json(*outcome.result, context);
   if (!limits.empty()) {
     result["acceptance"] = report::evaluate_acceptance(result, limits);

@@ -15,6 +15,7 @@
 #include "device_routes.hpp"
 
 #include "live_fit.hpp"
+#include "magcal/fit/fit.hpp"
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/verification.hpp"
 #include "magcal/units.hpp"
@@ -66,6 +67,14 @@ class DaemonService final : public web::Service {
   void set_live_fit(LiveFit* live_fit) { live_fit_ = live_fit; }
 
  private:
+  // A /fit body's model, form and field into `options`, its units into `units` (400 if bad).
+  std::optional<web::Reply> fit_request(const nlohmann::json& body, fit::FitOptions& options,
+                                        std::optional<Unit>& units) const;
+  Unit stored_unit_of(const FitSnapshot& snapshot) const;
+  // The unit to fit samples stored in `stored` in: the requested one (409 UNITS_UNAVAILABLE if
+  // no factor leads there), else the daemon's, else the stored one.
+  std::optional<web::Reply> fit_units(Unit stored, std::optional<Unit> requested,
+                                      Unit& units) const;
   // The limits of a request: the config's, overridden by the body's "acceptance" (400 if bad).
   std::optional<web::Reply> request_acceptance(const nlohmann::json& body,
                                                report::AcceptanceLimits& limits) const;

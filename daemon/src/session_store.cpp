@@ -349,16 +349,17 @@ std::optional<FitSnapshot> SessionStore::snapshot() {
 }
 
 std::optional<FitSnapshot> SessionStore::copy_samples(std::size_t from, std::size_t to) {
-  std::string id;
+  FitSnapshot snapshot;
   SampleChunks::View view;
   {
     std::lock_guard lock(mutex_);
     const Stored* s = current_locked();
     if (s == nullptr) return std::nullopt;
-    id = s->id;
+    snapshot = FitSnapshot{s->id, {}, s->chip, s->units};
     view = s->samples.view(from, to);  // chunk pointers only: the copy is made unlocked
   }
-  return FitSnapshot{std::move(id), view.copy()};
+  snapshot.samples = view.copy();
+  return snapshot;
 }
 
 std::optional<SessionStore::SampleExtent> SessionStore::sample_extent() {
@@ -371,6 +372,7 @@ std::optional<SessionStore::SampleExtent> SessionStore::sample_extent() {
 std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
                                                          std::string* error) {
   fs::path file;
+  FitSnapshot snapshot;
   {
     std::lock_guard lock(mutex_);
     const Stored* s = find_locked(id);
@@ -378,9 +380,10 @@ std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
       if (error != nullptr) *error = "no session '" + id + "'";
       return std::nullopt;
     }
+    snapshot = FitSnapshot{id, {}, s->chip, s->units};
     if (s == current_locked()) {
-      const SampleChunks::View view = s->samples.view(0, SIZE_MAX);
-      return FitSnapshot{id, view.copy()};
+      snapshot.samples = s->samples.view(0, SIZE_MAX).copy();
+      return snapshot;
     }
     file = state_dir_.session_file(s->id, StateDir::kSamplesFile).full();
   }
@@ -390,7 +393,8 @@ std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
     if (error != nullptr) *error = *loaded.error;
     return std::nullopt;
   }
-  return FitSnapshot{id, std::move(loaded.samples)};
+  snapshot.samples = std::move(loaded.samples);
+  return snapshot;
 }
 
 std::vector<SessionStore::ResultEntry> SessionStore::results_since(

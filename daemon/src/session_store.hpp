@@ -50,7 +50,8 @@ struct StartRequest {
 
 struct FitSnapshot {
   std::string session_id;
-  std::vector<Eigen::Vector3d> samples;  // in the device reader's sample_units()
+  std::vector<Eigen::Vector3d> samples;  // in `units`
+  std::string chip, units;  // the session's, from its start; empty for sessions older than that
 };
 
 // Figures for /metrics.

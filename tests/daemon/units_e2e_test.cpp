@@ -464,9 +464,10 @@ TEST(DaemonUnits, TheStoredSamplesFileNamesItsUnitAndOldFilesStillLoad) {
   EXPECT_EQ(read_text(file), text);
 }
 
-// A session keeps its unit when magcald restarts with another --units: /samples names the
-// unit its rows are in (the session's, as its samples.csv), not the daemon's new one.
-TEST(DaemonUnits, SamplesOfASessionStoredUnderAnotherUnitsNameTheSessionsUnit) {
+// A session keeps its unit and chip when magcald restarts with another --units and --chip:
+// /samples names the unit its rows are in (the session's, as its samples.csv), not the daemon's
+// new one, and a fit converts them from that unit and names the session's chip.
+TEST(DaemonUnits, ASessionStoredUnderAnotherUnitsKeepsItsUnitAndChipAfterARestart) {
   TempDir state("magcal-units-restart");
   PtyPair pty;
   DaemonConfig first;
@@ -479,19 +480,38 @@ TEST(DaemonUnits, SamplesOfASessionStoredUnderAnotherUnitsNameTheSessionsUnit) {
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 300; }, 20s));
   ASSERT_EQ(daemon->post("/stop").status, 200);
   const std::string before = daemon->get("/samples").body;
+  const auto first_fit = daemon->post("/fit");
+  ASSERT_EQ(first_fit.status, 200) << first_fit.body;
+  const double radius_ut = first_fit.json()["calibration"]["field_radius"].get<double>();
+  const std::string chip = first_fit.json()["chip"].get<std::string>();
   daemon->send_signal(SIGTERM);  // a clean stop writes everything
   const auto status = daemon->wait_exit(10s);
   ASSERT_TRUE(status);
   ASSERT_EQ(exit_code(*status), 0) << daemon->log_text();
 
   DaemonConfig second = first;
-  second.args.insert(second.args.end(), {"--units", "gauss"});
+  const std::string other_chip = chip == "qmc5883l" ? "hmc5883l" : "qmc5883l";
+  second.args.insert(second.args.end(), {"--units", "gauss", "--chip", other_chip});
   daemon = std::make_unique<DaemonProcess>(second);
   start_healthy(*daemon);
   EXPECT_EQ(daemon->status()["units"], "gauss");
   const std::string after = daemon->get("/samples").body;
   EXPECT_NE(after.find("\nx_uT,y_uT,z_uT\n"), std::string::npos) << after.substr(0, 60);
   EXPECT_EQ(after, before);
+
+  // Without "units" the fit is in the daemon's gauss, converted from the session's uT.
+  const auto in_gauss = daemon->post("/fit");
+  ASSERT_EQ(in_gauss.status, 200) << in_gauss.body;
+  EXPECT_EQ(in_gauss.json()["units"], "gauss");
+  EXPECT_NEAR(in_gauss.json()["calibration"]["field_radius"].get<double>(), radius_ut / 100,
+              1e-6 * radius_ut);
+  EXPECT_EQ(in_gauss.json()["chip"], chip);
+  const auto in_ut = daemon->post("/fit", R"({"units": "uT"})");
+  ASSERT_EQ(in_ut.status, 200) << in_ut.body;
+  EXPECT_NEAR(in_ut.json()["calibration"]["field_radius"].get<double>(), radius_ut,
+              1e-6 * radius_ut);
+  // The session's uT samples cannot become counts, whatever the daemon's unit.
+  EXPECT_EQ(daemon->post("/fit", R"({"units": "counts"})").status, 409);
 }
 
 namespace {
