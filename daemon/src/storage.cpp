@@ -41,6 +41,23 @@ void slow_disk_delay() {
   }
 }
 
+// MAGCAL_SYNC_GATE=PATH: while PATH is a FIFO, every fdatasync (the samples' syncs; the
+// atomic replacements use fsync) first waits in open() for a writer and reads it to EOF, a
+// stand-in for a disk whose sync hangs, so a test can hold a sync pass for as long as it
+// needs. Unset, it costs one branch.
+void sync_gate() {
+  static const char* const gate = std::getenv("MAGCAL_SYNC_GATE");
+  if (gate == nullptr) return;
+  struct stat info {};
+  if (::stat(gate, &info) != 0 || !S_ISFIFO(info.st_mode)) return;
+  const int fd = ::open(gate, O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return;
+  char byte = 0;
+  while (::read(fd, &byte, 1) > 0 || errno == EINTR) {
+  }
+  ::close(fd);
+}
+
 int sync_fd(int fd) {
   slow_disk_delay();
   return ::fsync(fd);
@@ -48,6 +65,7 @@ int sync_fd(int fd) {
 
 int datasync_fd(int fd) {
   slow_disk_delay();
+  sync_gate();
   return ::fdatasync(fd);
 }
 
@@ -101,7 +119,34 @@ std::string open_error(int dir_fd, const std::string& name, const fs::path& show
   if ((error == ELOOP || error == ENOTDIR || error == EEXIST) &&
       ::fstatat(dir_fd, name.c_str(), &info, AT_SYMLINK_NOFOLLOW) == 0 && S_ISLNK(info.st_mode))
     return "refusing to follow the symlink " + shown.string();
+  // ENXIO: a FIFO without a reader, refused by O_NONBLOCK.
+  if (error == ENXIO && ::fstatat(dir_fd, name.c_str(), &info, AT_SYMLINK_NOFOLLOW) == 0 &&
+      !S_ISREG(info.st_mode))
+    return "refusing to write " + shown.string() + ": not a regular file";
   return errno_message("cannot open " + shown.string(), error);
+}
+
+// Opens `name` in `dir_fd` for writing (`flags` beside O_WRONLY) as a regular file only. A FIFO
+// or a device planted there must not block the writer or be written: one seen beforehand is
+// refused without an open, and O_NONBLOCK keeps one planted meanwhile from blocking the open
+// (a FIFO without a reader fails with ENXIO, anything else opened is refused after fstat).
+std::optional<std::string> open_regular_for_writing(int dir_fd, const std::string& name, int flags,
+                                                    const fs::path& shown, Fd& out) {
+  const std::string refusal = "refusing to write " + shown.string() + ": not a regular file";
+  struct stat info {};
+  if (::fstatat(dir_fd, name.c_str(), &info, AT_SYMLINK_NOFOLLOW) == 0 && !S_ISREG(info.st_mode) &&
+      !S_ISLNK(info.st_mode))  // a symlink: refused by O_NOFOLLOW
+    return refusal;
+  Fd file(
+      ::openat(dir_fd, name.c_str(), O_WRONLY | flags | O_NONBLOCK | O_NOFOLLOW | O_CLOEXEC, 0644));
+  if (file.get() < 0) return open_error(dir_fd, name, shown, errno);
+  if (::fstat(file.get(), &info) != 0) return errno_message("cannot stat " + shown.string(), errno);
+  if (!S_ISREG(info.st_mode)) return refusal;
+  // O_NONBLOCK means nothing to a regular file; cleared so the fd is an ordinary one.
+  const int status_flags = ::fcntl(file.get(), F_GETFL);
+  if (status_flags >= 0) ::fcntl(file.get(), F_SETFL, status_flags & ~O_NONBLOCK);
+  out = std::move(file);
+  return std::nullopt;
 }
 
 // Opens the directory `path.root / path.relative` (create: making what is missing). The root is
@@ -159,9 +204,9 @@ std::optional<std::string> write_file_atomic(const StatePath& path, const std::s
   if (auto error = open_parent(path, dir, name)) return error;
   const std::string temp = name + ".tmp";
   const fs::path shown = path.full().string() + ".tmp";
-  Fd file(::openat(dir.get(), temp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_NOFOLLOW | O_CLOEXEC,
-                   0644));
-  if (file.get() < 0) return open_error(dir.get(), temp, shown, errno);
+  Fd file;
+  if (auto error = open_regular_for_writing(dir.get(), temp, O_CREAT | O_TRUNC, shown, file))
+    return error;
   if (auto error = write_all(file.get(), content.data(), content.size())) {
     ::unlinkat(dir.get(), temp.c_str(), 0);
     return "cannot write " + shown.string() + ": " + *error;
@@ -224,14 +269,12 @@ std::optional<std::string> SampleLog::open(const StatePath& path, const std::str
   Fd dir;
   std::string name;
   if (auto error = open_parent(path, dir, name)) return error;
-  Fd file(::openat(dir.get(), name.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_NOFOLLOW | O_CLOEXEC,
-                   0644));
-  if (file.get() < 0) return open_error(dir.get(), name, path.full(), errno);
+  Fd file;
+  if (auto error = open_regular_for_writing(dir.get(), name, O_CREAT | O_APPEND, path.full(), file))
+    return error;
   struct stat info {};
   if (::fstat(file.get(), &info) != 0)
     return errno_message("cannot stat " + path.full().string(), errno);
-  if (!S_ISREG(info.st_mode))
-    return "refusing to append to " + path.full().string() + ": not a regular file";
   if (info.st_size == 0) {
     if (auto error = write_all(file.get(), header.data(), header.size()))
       return "cannot write " + path.full().string() + ": " + *error;
@@ -264,9 +307,10 @@ std::optional<std::string> SampleLog::replace(const StatePath& path, const std::
   const std::string temp = name + ".tmp";
   const fs::path shown = path.full().string() + ".tmp";
   // O_APPEND: after the rename this fd is samples.csv's, and later samples go on the end.
-  Fd file(::openat(dir.get(), temp.c_str(),
-                   O_WRONLY | O_CREAT | O_TRUNC | O_APPEND | O_NOFOLLOW | O_CLOEXEC, 0644));
-  if (file.get() < 0) return open_error(dir.get(), temp, shown, errno);
+  Fd file;
+  if (auto error =
+          open_regular_for_writing(dir.get(), temp, O_CREAT | O_TRUNC | O_APPEND, shown, file))
+    return error;
   const auto fail = [&](std::string message) {
     ::unlinkat(dir.get(), temp.c_str(), 0);
     return std::optional<std::string>(std::move(message));
@@ -367,8 +411,8 @@ std::optional<std::string> truncate_file(const StatePath& path, std::size_t size
   Fd dir;
   std::string name;
   if (auto error = open_parent(path, dir, name)) return error;
-  Fd file(::openat(dir.get(), name.c_str(), O_WRONLY | O_NOFOLLOW | O_CLOEXEC));
-  if (file.get() < 0) return open_error(dir.get(), name, path.full(), errno);
+  Fd file;
+  if (auto error = open_regular_for_writing(dir.get(), name, 0, path.full(), file)) return error;
   if (::ftruncate(file.get(), static_cast<off_t>(size)) != 0)
     return errno_message("cannot truncate " + path.full().string(), errno);
   if (datasync_fd(file.get()) != 0)

@@ -1,6 +1,6 @@
 // Hostile surroundings of the real daemon: a second magcald on the same state dir, a state dir
-// other users can write, symlinks planted where the daemon writes, and control characters in
-// what clients send, as they reach the daemon's stderr (journald's input).
+// other users can write, symlinks and FIFOs planted where the daemon writes, and control
+// characters in what clients send, as they reach the daemon's stderr (journald's input).
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -249,6 +249,55 @@ TEST(StateDirSymlinks, APlantedSamplesSymlinkInAPreCreatedSessionDirGetsNoSample
   EXPECT_EQ(read_text(victim), "precious\n");
   EXPECT_EQ(daemon->status()["session"]["samples"], 200);  // collection went on in memory
   expect_clean_exit(*daemon);
+}
+
+// A FIFO nobody reads, planted where the daemon writes its temp files: an open() of it for
+// writing would block the writer for good (and the I/O thread behind it). Expected: refused as
+// "not a regular file", named in /status and the log; collection and the API go on; once the
+// FIFOs are gone every file is written, and every sample is there after a restart.
+TEST(StateDirFifos, PlantedTempFileFifosAreRefusedAndNothingIsLostOnceTheyAreGone) {
+  TempDir dir("magcal-fifo");
+  const fs::path state = dir.path() / "state";
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state);
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201);
+  const std::string id = started.json()["id"];
+  const fs::path session_dir = state / "sessions" / id;
+  Bridge bridge(10);
+  bridge.send(pty, 300);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 300; }, 10s));
+  const std::vector<fs::path> fifos = {session_dir / "session.json.tmp",
+                                       session_dir / "result.json.tmp"};
+  for (const auto& fifo : fifos) ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0) << fifo;
+
+  // The fit writes session.json and result.json through them.
+  const auto fitted = daemon->post("/fit");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  const json storage = daemon->status()["storage"];
+  EXPECT_EQ(storage["ok"], false) << storage.dump();
+  const std::string error = storage["error"].is_string() ? storage["error"] : "";
+  EXPECT_NE(error.find("not a regular file"), std::string::npos) << storage.dump();
+  EXPECT_NE(error.find(session_dir.string()), std::string::npos) << storage.dump();
+  EXPECT_NE(daemon->log_text().find("not a regular file"), std::string::npos);
+  // The I/O thread goes on reading the device.
+  bridge.send(pty, 200);
+  EXPECT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 10s))
+      << daemon->log_text();
+
+  for (const auto& fifo : fifos) fs::remove(fifo);
+  ASSERT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 10s))
+      << daemon->status()["storage"].dump();
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const json served = daemon->get("/result").json();
+  EXPECT_EQ(json::parse(read_text(session_dir / "result.json"))["result"], served);
+  expect_clean_exit(*daemon);
+
+  daemon->start();
+  ASSERT_TRUE(daemon->wait_healthy()) << daemon->log_text();
+  EXPECT_EQ(daemon->get("/sessions/" + id).json()["samples"], 500);
+  EXPECT_EQ(parse_samples_csv(daemon->get("/samples").body), bridge.sent());
+  EXPECT_EQ(daemon->get("/result").json(), served);
 }
 
 TEST(LogInjection, ControlCharactersFromClientsAreEscapedInTheDaemonsStderr) {

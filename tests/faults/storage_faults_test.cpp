@@ -10,7 +10,6 @@
 // in memory, no crash; when space returns the daemon writes everything it held (no hole).
 #include <fcntl.h>
 #include <sched.h>
-#include <sys/ioctl.h>
 #include <sys/mount.h>
 #include <sys/stat.h>
 
@@ -294,15 +293,17 @@ TEST(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {
   EXPECT_EQ(results["results"][0]["verification"], verified.json());
 }
 
-// A sync pass stuck in a write (the rewrite of a deleted samples.csv into a FIFO nobody reads,
-// standing in for a disk that hangs) holds the writer's lock. POST /verify must still be
-// answered, its file written, while that pass is stuck; and nothing is lost once it goes on.
+// A sync pass stuck in a samples fdatasync holds the writer's lock: MAGCAL_SYNC_GATE names a FIFO
+// the daemon waits on before each fdatasync, standing in for a disk whose sync hangs, for as long
+// as this test holds it. POST /verify must still be answered, its file written, while that pass
+// is stuck; and nothing is lost once it goes on.
 TEST(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
   TempDir dir("magcal-stuck");
   const fs::path state = dir.path() / "state";
+  const fs::path gate = dir.path() / "sync-gate";
   PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state);
-  // A fitted session to verify, then a collecting one whose samples rewrite gets stuck.
+  auto daemon = daemon_on(pty.slave_path(), {}, state, {"MAGCAL_SYNC_GATE=" + gate.string()});
+  // A fitted session to verify, then a collecting one whose samples sync gets stuck.
   const auto first = daemon->post("/start");
   ASSERT_EQ(first.status, 201);
   const std::string fitted = first.json()["id"];
@@ -316,29 +317,21 @@ TEST(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
   const std::string collecting = second.json()["id"];
   const fs::path session_dir = state / "sessions" / collecting;
   Bridge bridge(92);
-  // ~8 KB of sample lines: any rewrite of them overfills the FIFO's 4 KiB below.
   bridge.send(pty, 600);
   ASSERT_TRUE(wait_until(
       [&] { return parse_samples_csv(read_text(session_dir / "samples.csv")).size() == 600; }, 5s));
 
-  // The rewrite's temp file is a FIFO whose one-page buffer we never read while the pass runs.
-  const fs::path fifo = session_dir / "samples.csv.tmp";
-  ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0) << std::strerror(errno);
-  const int reader = ::open(fifo.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
-  ASSERT_GE(reader, 0) << std::strerror(errno);
-  const int capacity = ::fcntl(reader, F_SETPIPE_SZ, 4096);
-  ASSERT_GT(capacity, 0) << std::strerror(errno);
-  const auto buffered = [&] {
-    int bytes = 0;
-    return ::ioctl(reader, FIONREAD, &bytes) == 0 ? bytes : -1;
-  };
-  fs::remove(session_dir / "samples.csv");
-  bridge.send(pty, 200);  // written to the deleted file: the next pass finds it and rewrites
-  ASSERT_TRUE(wait_until([&] { return buffered() == capacity; }, 10s))
-      << "the rewrite never filled the FIFO: " << buffered() << " of " << capacity << " bytes\n"
+  // The gate closes: the next samples sync waits in its open() for a writer. Opening it here
+  // succeeds only once the daemon is there; holding it open keeps the daemon's read() waiting.
+  ASSERT_EQ(::mkfifo(gate.c_str(), 0600), 0) << std::strerror(errno);
+  const auto open_writer = [&] { return ::open(gate.c_str(), O_WRONLY | O_NONBLOCK | O_CLOEXEC); };
+  bridge.send(pty, 200);
+  int holder = -1;
+  ASSERT_TRUE(wait_until([&] { return (holder = open_writer()) >= 0; }, 10s))
+      << "no samples sync reached the gate\n"
       << daemon->log_text();
 
-  // The pass is stuck in write() with the writer's lock; the verify must not wait for it.
+  // The pass is stuck with the writer's lock; the verify must not wait for it.
   std::atomic<bool> answered{false};
   HttpResult verified;
   std::thread verify([&] {
@@ -346,14 +339,12 @@ TEST(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
     answered = true;
   });
   const bool answered_while_stuck = wait_until([&] { return answered.load(); }, 30s);
-  const bool still_stuck = buffered() == capacity;
-  // Let the pass go on whatever happened: read the FIFO until the daemon closes it.
-  const int flags = ::fcntl(reader, F_GETFL);
-  ::fcntl(reader, F_SETFL, flags & ~O_NONBLOCK);
-  char drain[4096];
-  while (::read(reader, drain, sizeof drain) > 0) {
-  }
-  ::close(reader);
+  const int probe = open_writer();  // succeeds while the daemon still reads the gate
+  const bool still_stuck = probe >= 0;
+  if (probe >= 0) ::close(probe);
+  // Let the pass go on whatever happened: the gate opens for good, the daemon reads EOF.
+  fs::remove(gate);
+  ::close(holder);
   verify.join();
   ASSERT_TRUE(answered_while_stuck) << "POST /verify waited for the stuck sync pass";
   EXPECT_TRUE(still_stuck);
@@ -362,7 +353,7 @@ TEST(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
   EXPECT_EQ(saved["verification"], verified.json());
   EXPECT_EQ(saved["result_seq"], 2);
 
-  // The stuck rewrite failed (a FIFO cannot be synced) and the next one wrote every sample.
+  // The stuck sync went on, and every sample reached the file.
   bridge.send(pty, 100);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 900; }, 10s));
   ASSERT_EQ(daemon->post("/stop").status, 200);
