@@ -27,6 +27,10 @@ struct SessionStore::Stored : Session {
   std::uint64_t version = 0;        // bumped by every change session.json shows
   std::uint64_t saved_version = 0;  // the version session.json on disk has
   bool close_log = false;           // stopped: close samples.csv once everything is written
+  // A session.json of it is on disk (written, or loaded with its directory): its directory may
+  // take a result.json or verification.json, which a crash would otherwise leave in a
+  // directory without a session.json.
+  bool session_on_disk = false;
   // Under write_mutex_ (the writer's side):
   bool files_ready = false;  // directory, session.json and samples.csv exist
   storage::SampleLog log;    // its fd only; the bytes are `pending`
@@ -161,10 +165,13 @@ bool SessionStore::write_session_files(SyncJob& job, std::vector<std::string>& e
   }
   if (directory_ok && job.session_file) {
     if (auto error = storage::write_file_atomic(
-            state_dir_.session_file(s.id, StateDir::kSessionFile), *job.session_file))
+            state_dir_.session_file(s.id, StateDir::kSessionFile), *job.session_file)) {
       errors.push_back(*error);
-    else
+    } else {
       job.session_saved = true;
+      std::lock_guard lock(mutex_);  // now, so this pass's documents may follow it
+      s.session_on_disk = true;
+    }
   }
   if (job.open_files && job.session_saved) {
     if (auto error =
@@ -459,8 +466,8 @@ std::uint64_t SessionStore::store_result_locked(const std::string& session_id, c
   s->adopt_result_coverage(result);  // the history says what the result says
   json content = sequenced_document_json(kFitDocument, seq, s->fitted_at, result);
   content["verdict"] = verdict;
-  unsaved_documents_[{s->id, &kFitDocument}] = std::move(content);  // until it is written
-  changed_locked(*s);                                               // has_result
+  unsaved_documents_[{s->id, &kFitDocument}] = {std::move(content)};  // until it is written
+  changed_locked(*s);                                                 // has_result
   return seq;
 }
 
@@ -485,11 +492,12 @@ std::uint64_t SessionStore::store_verification(const std::string& session_id,
     s->verification = verification;
     s->verification_seq = seq;
     s->verified_at = utc_iso8601(SystemClock::now());
-    unsaved_documents_[{s->id, &kVerificationDocument}] =
-        sequenced_document_json(kVerificationDocument, seq, s->verified_at, verification);
+    unsaved_documents_[{s->id, &kVerificationDocument}] = {
+        sequenced_document_json(kVerificationDocument, seq, s->verified_at, verification)};
   }
   // Written now, without write_mutex_: a sync pass stuck on samples does not hold up the reply.
-  // A failed write stays unsaved, and every sync pass tries it again.
+  // A failed write stays unsaved, and every sync pass tries it again; so does one of a session
+  // whose session.json is not on disk yet.
   if (auto error = write_document(session_id, kVerificationDocument)) {
     std::lock_guard lock(mutex_);
     storage_failed_locked(*error);
@@ -508,7 +516,12 @@ std::optional<std::string> SessionStore::write_document(const std::string& sessi
     std::lock_guard lock(mutex_);
     const auto it = unsaved_documents_.find({session_id, &kind});
     if (it == unsaved_documents_.end()) return std::nullopt;  // written meanwhile
-    content = it->second;
+    const Stored* s = find_locked(session_id);
+    if (s != nullptr && !s->session_on_disk) {
+      it->second.waited_for_session = true;  // the pass that writes session.json writes it
+      return std::nullopt;
+    }
+    content = it->second.content;
     // latest_result.json names the newest fit only: an older result must not replace it.
     latest = &kind == &kFitDocument && latest_ && latest_->session_id == session_id &&
              latest_->result_seq == content.value("result_seq", std::uint64_t{0});
@@ -522,16 +535,25 @@ std::optional<std::string> SessionStore::write_document(const std::string& sessi
     latest_file["session_id"] = session_id;
     error = storage::write_file_atomic(state_dir_.latest_result_file(), latest_file.dump(2) + "\n");
   }
-  if (error) return error;
   std::lock_guard lock(mutex_);
   const auto it = unsaved_documents_.find({session_id, &kind});
   // Unless a newer one came in meanwhile (its own store, or the next pass, writes that one).
-  if (it != unsaved_documents_.end() && it->second == content) {
-    unsaved_documents_.erase(it);
-    if (!storage_ok_)
-      log::notice("storage: saved the " + std::string(kind.key) + " of session " + session_id +
-                  " written late");
+  if (it == unsaved_documents_.end() || it->second.content != content) return error;
+  if (error) {
+    ++it->second.failed_writes;
+    return error;
   }
+  const std::string saved =
+      "storage: saved the " + std::string(kind.key) + " of session " + session_id;
+  if (it->second.failed_writes > 0)
+    log::notice(saved + ", written late after " + std::to_string(it->second.failed_writes) +
+                " failed " + (it->second.failed_writes == 1 ? "write" : "writes"));
+  else if (it->second.waited_for_session)
+    log::info(saved + ", written once its session.json was");
+  else if (!storage_ok_)
+    log::notice(saved + ", written at once (other writes are failing: " +
+                storage_error_.value_or("") + ")");
+  unsaved_documents_.erase(it);
   return std::nullopt;
 }
 
@@ -664,8 +686,9 @@ void SessionStore::load() {
       if (entry.recovered && !entry.keep_files) changed_locked(*s);
       // A verification numbered at load keeps its number: sync() writes it into the file.
       if (entry.verification_numbered && !entry.keep_files)
-        unsaved_documents_[{s->id, &kVerificationDocument}] = sequenced_document_json(
-            kVerificationDocument, s->verification_seq, s->verified_at, *s->verification);
+        unsaved_documents_[{s->id, &kVerificationDocument}] = {sequenced_document_json(
+            kVerificationDocument, s->verification_seq, s->verified_at, *s->verification)};
+      s->session_on_disk = true;  // its directory is there: what it holds is its own
       sessions_.push_back(std::move(s));
     }
     latest_ = std::move(loaded.latest);

@@ -190,7 +190,9 @@ class SessionStore {
   // A result or verification of a session, by its kind's file.
   using DocumentKey = std::pair<std::string, const SequencedDocument*>;
   // Writes the unsaved document `kind` of `session_id` (latest_result.json too for the newest
-  // fit), under document_mutex_; nullopt when written or nothing was unsaved, else the error.
+  // fit), under document_mutex_; nullopt when written, nothing was unsaved or the session's
+  // session.json is not on disk yet (the sync pass that writes it writes the document after),
+  // else the error.
   std::optional<std::string> write_document(const std::string& session_id,
                                             const SequencedDocument& kind);
   Stored* current_locked();
@@ -220,9 +222,14 @@ class SessionStore {
   std::uint64_t result_seq_ = 0;
   std::uint64_t samples_total_ = 0;
   std::optional<LatestResult> latest_;
-  // Results and verifications not written yet (their file's content), until write_document
-  // has written them.
-  std::map<DocumentKey, nlohmann::json> unsaved_documents_;
+  // A result or verification not written yet, and how its writing went so far (for the log).
+  struct UnsavedDocument {
+    nlohmann::json content;           // the file's content
+    std::size_t failed_writes = 0;    // writes of it that failed
+    bool waited_for_session = false;  // held back until its session.json was on disk
+  };
+  // Until write_document has written them.
+  std::map<DocumentKey, UnsavedDocument> unsaved_documents_;
   // storage health
   bool storage_ok_ = true;
   std::optional<std::string> storage_error_;

@@ -99,6 +99,18 @@ std::string string_field(const json& object, const char* key) {
   return it != object.end() && it->is_string() ? it->get<std::string>() : std::string();
 }
 
+// ", it holds a.json, b.json" for what `directory` holds, or "" when it is empty.
+std::string files_in(const fs::path& directory) {
+  std::vector<std::string> names;
+  std::error_code error;
+  for (fs::directory_iterator it(directory, error), end; !error && it != end; it.increment(error))
+    names.push_back(it->path().filename().string());
+  std::sort(names.begin(), names.end());
+  std::string text;
+  for (const auto& name : names) text += (text.empty() ? ", it holds " : ", ") + name;
+  return text;
+}
+
 // Renames a damaged `file` to *.corrupt-*, lists it for /status and returns the name to log.
 std::string set_aside(const fs::path& file, StateDir::Loaded& into) {
   const auto moved = storage::set_aside(file);
@@ -173,6 +185,20 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
   const fs::path session_file = directory / kSessionFile;
   const storage::StateFileText read = storage::read_state_file(session_file);
   const std::optional<std::string>& text = read.text;
+  std::error_code samples_error;
+  if (!text && !read.error &&
+      fs::symlink_status(directory / kSamplesFile, samples_error).type() ==
+          fs::file_type::not_found) {
+    // Neither file: a session that died before its session.json reached the disk (the
+    // directory is made first). Nothing of it to serve; loaded, it would be an empty session
+    // shown as the newest. Its id stays taken.
+    log::warning("state dir: skipping " + directory.string() + " (no " + kSessionFile + " and no " +
+                 kSamplesFile + ": the session never reached the disk" + files_in(directory) +
+                 "); left in place");
+    if (s.number < kCounterCeiling)
+      into.next_session_number = std::max(into.next_session_number, s.number + 1);
+    return;
+  }
   const json saved = text ? json::parse(*text, nullptr, false) : json();
   const bool valid = saved.is_object() && string_field(saved, "id") == id &&
                      saved.contains("state") && saved["state"].is_string();

@@ -8,6 +8,8 @@
 #include "text_files.hpp"
 
 #include <atomic>
+#include <chrono>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -398,6 +400,74 @@ TEST(StateDir, LoadRecoversTheNewestCollectingSessionAndKeepsOnlyItsSamples) {
   const StateDir::Loaded again = state_dir.load();
   EXPECT_EQ(again.torn_lines_dropped, 0u);
   EXPECT_TRUE(again.set_aside.empty());
+}
+
+TEST(StateDir, ASessionDirWithNeitherSessionJsonNorSamplesIsSkippedSayingSo) {
+  // What a crash leaves of a session whose session.json never reached the disk: its directory,
+  // perhaps a verification. The others load; the counter stays above its id.
+  const TempDir dir("magcald-unit");
+  const fs::path good = dir.path / "sessions" / "20260101-100000-1";
+  const fs::path bare = dir.path / "sessions" / "20260101-110000-2";
+  const fs::path empty = dir.path / "sessions" / "20260101-120000-3";
+  fs::create_directories(good);
+  fs::create_directories(bare);
+  fs::create_directories(empty);
+  write_text(good / "session.json",
+             R"({"id": "20260101-100000-1", "state": "stopped", "samples": 1})");
+  write_text(good / "samples.csv", "x,y,z\n1,2,3\n");
+  write_text(bare / "verification.json",
+             R"({"result_seq": 4, "verified_at": "2026-01-01T11:00:05Z", "verification": {}})");
+
+  ::testing::internal::CaptureStderr();
+  const StateDir::Loaded loaded = StateDir(dir.path).load();
+  const std::string log = ::testing::internal::GetCapturedStderr();
+  ASSERT_EQ(loaded.sessions.size(), 1u) << log;
+  EXPECT_EQ(loaded.sessions[0].session.id, "20260101-100000-1");
+  EXPECT_EQ(loaded.sessions[0].session.sample_count, 1u);
+  EXPECT_EQ(loaded.next_session_number, 4u);
+  EXPECT_NE(log.find("skipping " + bare.string() +
+                     " (no session.json and no samples.csv: the session never reached the disk, "
+                     "it holds verification.json); left in place"),
+            std::string::npos)
+      << log;
+  EXPECT_NE(log.find("skipping " + empty.string()), std::string::npos) << log;
+  EXPECT_TRUE(fs::exists(bare / "verification.json"));
+  EXPECT_TRUE(loaded.set_aside.empty());
+}
+
+TEST(SessionStore, AVerificationWaitsForItsSessionJsonToBeOnDisk) {
+  const TempDir dir("magcald-unit");
+  SessionStore store(dir.path);
+  store.load();
+  // Session ids are the UTC start second and a counter from 1: every id the start may take has
+  // a directory where session.json.tmp cannot be made, so session.json never reaches the disk.
+  const auto now = std::chrono::system_clock::now();
+  for (int second = -1; second <= 30; ++second) {
+    const std::time_t t = std::chrono::system_clock::to_time_t(now + std::chrono::seconds(second));
+    char planted[32];
+    std::strftime(planted, sizeof planted, "%Y%m%d-%H%M%S-1", std::gmtime(&t));
+    fs::create_directories(dir.path / "sessions" / planted / "session.json.tmp");
+  }
+  const std::string id = (*store.start({}))["id"];
+  const fs::path session_dir = dir.path / "sessions" / id;
+  ASSERT_TRUE(fs::is_directory(session_dir / "session.json.tmp")) << id << " was not planted";
+  ASSERT_FALSE(fs::exists(session_dir / "session.json"));
+  EXPECT_EQ(store.storage_json()["ok"], false);
+
+  const std::uint64_t seq = store.store_verification(id, {{"verdict", "good"}});
+  ASSERT_NE(seq, 0u);
+  // Not written into a directory whose session.json a crash now would leave missing.
+  EXPECT_FALSE(fs::exists(session_dir / "verification.json"));
+  store.flush();
+  EXPECT_FALSE(fs::exists(session_dir / "verification.json"));
+
+  fs::remove(session_dir / "session.json.tmp");
+  store.flush();  // session.json first, then the verification in the same pass
+  EXPECT_TRUE(fs::exists(session_dir / "session.json"));
+  const auto saved = nlohmann::json::parse(read_text(session_dir / "verification.json"));
+  EXPECT_EQ(saved["result_seq"], seq);
+  EXPECT_EQ(saved["verification"]["verdict"], "good");
+  EXPECT_EQ(store.storage_json()["ok"], true);
 }
 
 TEST(SessionStore, ConcurrentStartStopLeavesAtMostOneCollectingAndLosesNoSample) {

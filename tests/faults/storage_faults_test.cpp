@@ -279,7 +279,8 @@ TEST(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {
   EXPECT_EQ(saved["result_seq"], 2);
   EXPECT_EQ(saved["verification"], verified.json());
   EXPECT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 5s));
-  EXPECT_NE(daemon->log_text().find("saved the verification of session " + id + " written late"),
+  EXPECT_NE(daemon->log_text().find("saved the verification of session " + id +
+                                    ", written late after 1 failed write"),
             std::string::npos)
       << daemon->log_text();
 
@@ -291,6 +292,42 @@ TEST(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {
   const json results = daemon->get("/results?since=1").json();
   ASSERT_EQ(results["results"].size(), 1u) << results.dump();
   EXPECT_EQ(results["results"][0]["verification"], verified.json());
+}
+
+// Storage failing for another session only (its session.json.tmp is a FIFO, refused): a
+// verification written at first try is logged as written at once, not as late.
+TEST(StorageFaults, AVerificationWrittenAtOnceWhileAnotherWriteFailsIsNotLoggedAsLate) {
+  TempDir dir("magcal-at-once");
+  const fs::path state = dir.path() / "state";
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state);
+  const auto first = daemon->post("/start");
+  ASSERT_EQ(first.status, 201);
+  const std::string fitted = first.json()["id"];
+  Bridge calibration_bridge(95);
+  calibration_bridge.send(pty, 500);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  const auto second = daemon->post("/start");
+  ASSERT_EQ(second.status, 201);
+  const fs::path fifo =
+      state / "sessions" / second.json()["id"].get<std::string>() / "session.json.tmp";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0) << std::strerror(errno);
+  ASSERT_EQ(daemon->post("/stop").status, 200);  // its session.json cannot be written
+  ASSERT_EQ(daemon->status()["storage"]["ok"], false) << daemon->status()["storage"].dump();
+
+  const auto verified =
+      daemon->post("/verify", json{{"calibration", fitted}, {"session", fitted}}.dump());
+  ASSERT_EQ(verified.status, 200) << verified.body;
+  EXPECT_TRUE(fs::exists(state / "sessions" / fitted / "verification.json"));
+  const std::string log = daemon->log_text();
+  EXPECT_NE(log.find("saved the verification of session " + fitted + ", written at once"),
+            std::string::npos)
+      << log;
+  EXPECT_EQ(log.find("written late"), std::string::npos) << log;
+  fs::remove(fifo);
+  EXPECT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 5s));
 }
 
 // A sync pass stuck in a samples fdatasync holds the writer's lock: MAGCAL_SYNC_GATE names a FIFO
