@@ -15,6 +15,8 @@
 
 #include <atomic>
 #include <cstring>
+#include <memory>
+#include <optional>
 #include <thread>
 
 #include "fault_support.hpp"
@@ -72,20 +74,52 @@ std::size_t fill(const fs::path& file) {
   return written;
 }
 
-TEST(StorageFaults, FullDiskMidCollectionIsReportedAndEverythingIsWrittenWhenSpaceReturns) {
-  const std::string no_namespace = enter_private_mount_namespace();
-  ASSERT_EQ(no_namespace, "") << "this test needs CAP_SYS_ADMIN to mount a tmpfs";
-  TempDir dir("magcal-enospc");
+// Each test's state dir (below a temp dir of its own; a tmpfs when the test mounts one), a pty
+// playing the bridge and the daemon on them.
+class StorageFaults : public ::testing::Test {
+ protected:
+  // A tmpfs of `size` ("256k") on the state dir, in a private mount namespace.
+  void mount_tmpfs(const std::string& size) {
+    const std::string no_namespace = enter_private_mount_namespace();
+    ASSERT_EQ(no_namespace, "") << "this test needs CAP_SYS_ADMIN to mount a tmpfs";
+    fs::create_directory(state);
+    tmpfs.emplace(state, size);
+    ASSERT_EQ(tmpfs->error(), "");
+  }
+  // The daemon on the pty and the state dir, `env` added to its environment.
+  void start_daemon(const std::vector<std::string>& env = {}) {
+    daemon = daemon_on(pty.slave_path(), {}, state, env);
+  }
+  // POST /start: the new session's id.
+  void start_session(std::string& id) {
+    const auto started = daemon->post("/start");
+    ASSERT_EQ(started.status, 201) << started.body;
+    id = started.json()["id"];
+  }
+  // A session of 500 samples from a bridge of `seed`, stopped and fitted: a calibration.
+  void fitted_session(std::uint64_t seed, std::string& id) {
+    ASSERT_NO_FATAL_FAILURE(start_session(id));
+    Bridge bridge(seed);
+    bridge.send(pty, 500);
+    ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
+    ASSERT_EQ(daemon->post("/stop").status, 200);
+    ASSERT_EQ(daemon->post("/fit").status, 200);
+  }
+  fs::path session_path(const std::string& id) const { return state / "sessions" / id; }
+
+  TempDir dir{"magcal-storage"};
   const fs::path state = dir.path() / "state";
-  fs::create_directory(state);
-  TinyTmpfs tmpfs(state, "256k");
-  ASSERT_EQ(tmpfs.error(), "");
+  std::optional<TinyTmpfs> tmpfs;
   PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state);
-  const auto started = daemon->post("/start");
-  ASSERT_EQ(started.status, 201);
-  const std::string id = started.json()["id"];
-  const fs::path samples_file = state / "sessions" / id / "samples.csv";
+  std::unique_ptr<DaemonProcess> daemon;
+};
+
+TEST_F(StorageFaults, FullDiskMidCollectionIsReportedAndEverythingIsWrittenWhenSpaceReturns) {
+  ASSERT_NO_FATAL_FAILURE(mount_tmpfs("256k"));
+  start_daemon();
+  std::string id;
+  ASSERT_NO_FATAL_FAILURE(start_session(id));
+  const fs::path samples_file = session_path(id) / "samples.csv";
   Bridge bridge(61);
   Streamer streamer(bridge, pty.master_fd(), 200);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) >= 200; }, 5s));
@@ -158,28 +192,20 @@ TEST(StorageFaults, FullDiskMidCollectionIsReportedAndEverythingIsWrittenWhenSpa
             << " s after space returned; " << on_disk.size() << " of " << total
             << " samples on disk after stop\n";
   EXPECT_EQ(on_disk, bridge.sent()) << "samples.csv has a hole or extra lines";
-  const json saved = json::parse(read_text(state / "sessions" / id / "session.json"));
+  const json saved = json::parse(read_text(session_path(id) / "session.json"));
   EXPECT_EQ(saved["samples"], total);
   EXPECT_TRUE(daemon->running());
 }
 
-TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable) {
-  const std::string no_namespace = enter_private_mount_namespace();
-  ASSERT_EQ(no_namespace, "") << "this test needs CAP_SYS_ADMIN to mount a tmpfs";
-  TempDir dir("magcal-erofs");
-  const fs::path state = dir.path() / "state";
-  fs::create_directory(state);
-  TinyTmpfs tmpfs(state, "4m");
-  ASSERT_EQ(tmpfs.error(), "");
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state);
+TEST_F(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable) {
+  ASSERT_NO_FATAL_FAILURE(mount_tmpfs("4m"));
+  start_daemon();
   ASSERT_EQ(daemon->status()["storage"]["ok"], true);
 
   // Read-only under the running daemon (it holds no file open for writing while idle).
-  ASSERT_EQ(tmpfs.remount(/*read_only=*/true), "");
-  const auto started = daemon->post("/start");
-  ASSERT_EQ(started.status, 201) << started.body;
-  const std::string id = started.json()["id"];
+  ASSERT_EQ(tmpfs->remount(/*read_only=*/true), "");
+  std::string id;
+  ASSERT_NO_FATAL_FAILURE(start_session(id));
   Bridge bridge(71);
   bridge.send(pty, 300);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 300; }, 5s));
@@ -197,10 +223,10 @@ TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable
   EXPECT_EQ(daemon->post("/fit").status, 200);  // fits what is in memory
   bridge.send(pty, 200);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
-  EXPECT_FALSE(fs::exists(state / "sessions" / id));
+  EXPECT_FALSE(fs::exists(session_path(id)));
 
   // Writable again: the session's files appear with every sample collected meanwhile.
-  ASSERT_EQ(tmpfs.remount(/*read_only=*/false), "");
+  ASSERT_EQ(tmpfs->remount(/*read_only=*/false), "");
   const auto writable = Clock::now();
   ASSERT_TRUE(wait_until(
       [&] {
@@ -213,9 +239,9 @@ TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable
   bridge.send(pty, 100);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 5s));
   ASSERT_EQ(daemon->post("/stop").status, 200);
-  const auto on_disk = parse_samples_csv(read_text(state / "sessions" / id / "samples.csv"));
+  const auto on_disk = parse_samples_csv(read_text(session_path(id) / "samples.csv"));
   // The fit made while read-only is written once the disk takes writes again.
-  const fs::path result_file = state / "sessions" / id / "result.json";
+  const fs::path result_file = session_path(id) / "result.json";
   const fs::path latest_file = state / "latest_result.json";
   const bool result_written =
       wait_until([&] { return fs::exists(result_file) && fs::exists(latest_file); }, 5s);
@@ -229,7 +255,7 @@ TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable
   const json served = daemon->get("/result").json();
   EXPECT_EQ(json::parse(read_text(result_file))["result"], served);
   EXPECT_EQ(json::parse(read_text(latest_file))["result"], served);
-  EXPECT_EQ(json::parse(read_text(state / "sessions" / id / "session.json"))["has_result"], true);
+  EXPECT_EQ(json::parse(read_text(session_path(id) / "session.json"))["has_result"], true);
   EXPECT_TRUE(daemon->running());
 
   // And it survives a restart.
@@ -242,27 +268,14 @@ TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable
 
 // A verification made while the state dir is read-only is answered, reported like any failed
 // write, and written by a later sync pass once the dir takes writes, as a fit made then is.
-TEST(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {
-  const std::string no_namespace = enter_private_mount_namespace();
-  ASSERT_EQ(no_namespace, "") << "this test needs CAP_SYS_ADMIN to mount a tmpfs";
-  TempDir dir("magcal-erofs-verify");
-  const fs::path state = dir.path() / "state";
-  fs::create_directory(state);
-  TinyTmpfs tmpfs(state, "4m");
-  ASSERT_EQ(tmpfs.error(), "");
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state);
-  const auto started = daemon->post("/start");
-  ASSERT_EQ(started.status, 201);
-  const std::string id = started.json()["id"];
-  Bridge bridge(73);
-  bridge.send(pty, 500);
-  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
-  ASSERT_EQ(daemon->post("/stop").status, 200);
-  ASSERT_EQ(daemon->post("/fit").status, 200);
-  const fs::path file = state / "sessions" / id / "verification.json";
+TEST_F(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {
+  ASSERT_NO_FATAL_FAILURE(mount_tmpfs("4m"));
+  start_daemon();
+  std::string id;
+  ASSERT_NO_FATAL_FAILURE(fitted_session(73, id));
+  const fs::path file = session_path(id) / "verification.json";
 
-  ASSERT_EQ(tmpfs.remount(/*read_only=*/true), "");
+  ASSERT_EQ(tmpfs->remount(/*read_only=*/true), "");
   const auto verified = daemon->post("/verify", R"({"calibration": "latest"})");
   ASSERT_EQ(verified.status, 200) << verified.body;
   const json storage = daemon->status()["storage"];
@@ -271,7 +284,7 @@ TEST(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {
       << storage.dump();
   EXPECT_FALSE(fs::exists(file));
 
-  ASSERT_EQ(tmpfs.remount(/*read_only=*/false), "");
+  ASSERT_EQ(tmpfs->remount(/*read_only=*/false), "");
   ASSERT_TRUE(wait_until([&] { return fs::exists(file); }, 5s))
       << "the verification was never written\n"
       << daemon->log_text();
@@ -294,39 +307,28 @@ TEST(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {
   EXPECT_EQ(results["results"][0]["verification"], verified.json());
 }
 
-// Storage failing for another session only (its session.json.tmp is a FIFO, refused): a
-// verification written at first try is logged as written at once, not as late.
-TEST(StorageFaults, AVerificationWrittenAtOnceWhileAnotherWriteFailsIsNotLoggedAsLate) {
-  TempDir dir("magcal-at-once");
-  const fs::path state = dir.path() / "state";
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state);
-  const auto first = daemon->post("/start");
-  ASSERT_EQ(first.status, 201);
-  const std::string fitted = first.json()["id"];
-  Bridge calibration_bridge(95);
-  calibration_bridge.send(pty, 500);
-  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
-  ASSERT_EQ(daemon->post("/stop").status, 200);
-  ASSERT_EQ(daemon->post("/fit").status, 200);
-  const auto second = daemon->post("/start");
-  ASSERT_EQ(second.status, 201);
-  const fs::path fifo =
-      state / "sessions" / second.json()["id"].get<std::string>() / "session.json.tmp";
-  ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0) << std::strerror(errno);
+// Storage failing for another session only (a directory stands at its session.json.tmp): a
+// verification written at the first try is logged as written at once, not as late.
+TEST_F(StorageFaults, AVerificationWrittenAtOnceWhileAnotherWriteFailsIsNotLoggedAsLate) {
+  start_daemon();
+  std::string fitted, second;
+  ASSERT_NO_FATAL_FAILURE(fitted_session(95, fitted));
+  ASSERT_NO_FATAL_FAILURE(start_session(second));
+  const fs::path blocker = session_path(second) / "session.json.tmp";
+  ASSERT_TRUE(fs::create_directory(blocker));
   ASSERT_EQ(daemon->post("/stop").status, 200);  // its session.json cannot be written
   ASSERT_EQ(daemon->status()["storage"]["ok"], false) << daemon->status()["storage"].dump();
 
   const auto verified =
       daemon->post("/verify", json{{"calibration", fitted}, {"session", fitted}}.dump());
   ASSERT_EQ(verified.status, 200) << verified.body;
-  EXPECT_TRUE(fs::exists(state / "sessions" / fitted / "verification.json"));
+  EXPECT_TRUE(fs::exists(session_path(fitted) / "verification.json"));
   const std::string log = daemon->log_text();
   EXPECT_NE(log.find("saved the verification of session " + fitted + ", written at once"),
             std::string::npos)
       << log;
   EXPECT_EQ(log.find("written late"), std::string::npos) << log;
-  fs::remove(fifo);
+  fs::remove(blocker);
   EXPECT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 5s));
 }
 
@@ -334,29 +336,18 @@ TEST(StorageFaults, AVerificationWrittenAtOnceWhileAnotherWriteFailsIsNotLoggedA
 // the daemon waits on before each fdatasync, standing in for a disk whose sync hangs, for as long
 // as this test holds it. POST /verify must still be answered, its file written, while that pass
 // is stuck; and nothing is lost once it goes on.
-TEST(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
-  TempDir dir("magcal-stuck");
-  const fs::path state = dir.path() / "state";
+TEST_F(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
   const fs::path gate = dir.path() / "sync-gate";
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state, {"MAGCAL_SYNC_GATE=" + gate.string()});
+  start_daemon({"MAGCAL_SYNC_GATE=" + gate.string()});
   // A fitted session to verify, then a collecting one whose samples sync gets stuck.
-  const auto first = daemon->post("/start");
-  ASSERT_EQ(first.status, 201);
-  const std::string fitted = first.json()["id"];
-  Bridge calibration_bridge(91);
-  calibration_bridge.send(pty, 500);
-  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
-  ASSERT_EQ(daemon->post("/stop").status, 200);
-  ASSERT_EQ(daemon->post("/fit").status, 200);
-  const auto second = daemon->post("/start");
-  ASSERT_EQ(second.status, 201);
-  const std::string collecting = second.json()["id"];
-  const fs::path session_dir = state / "sessions" / collecting;
+  std::string fitted, collecting;
+  ASSERT_NO_FATAL_FAILURE(fitted_session(91, fitted));
+  ASSERT_NO_FATAL_FAILURE(start_session(collecting));
+  const fs::path samples_file = session_path(collecting) / "samples.csv";
   Bridge bridge(92);
   bridge.send(pty, 600);
-  ASSERT_TRUE(wait_until(
-      [&] { return parse_samples_csv(read_text(session_dir / "samples.csv")).size() == 600; }, 5s));
+  ASSERT_TRUE(
+      wait_until([&] { return parse_samples_csv(read_text(samples_file)).size() == 600; }, 5s));
 
   // The gate closes: the next samples sync waits in its open() for a writer. Opening it here
   // succeeds only once the daemon is there; holding it open keeps the daemon's read() waiting.
@@ -386,7 +377,7 @@ TEST(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
   ASSERT_TRUE(answered_while_stuck) << "POST /verify waited for the stuck sync pass";
   EXPECT_TRUE(still_stuck);
   ASSERT_EQ(verified.status, 200) << verified.body;
-  const json saved = json::parse(read_text(state / "sessions" / fitted / "verification.json"));
+  const json saved = json::parse(read_text(session_path(fitted) / "verification.json"));
   EXPECT_EQ(saved["verification"], verified.json());
   EXPECT_EQ(saved["result_seq"], 2);
 
@@ -396,7 +387,7 @@ TEST(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
   ASSERT_EQ(daemon->post("/stop").status, 200);
   EXPECT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 5s))
       << daemon->status()["storage"].dump();
-  EXPECT_EQ(parse_samples_csv(read_text(session_dir / "samples.csv")), bridge.sent())
+  EXPECT_EQ(parse_samples_csv(read_text(samples_file)), bridge.sent())
       << "samples.csv has a hole or extra lines";
   EXPECT_TRUE(daemon->running());
 }
@@ -406,15 +397,11 @@ TEST(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
 // restart. Expected: reported in /status storage.rewritten and the log, naming the session; the
 // directory, session.json and samples.csv written again from memory; every sample after a
 // restart.
-TEST(StorageFaults, SessionDirDeletedMidCollectionIsRewrittenAndSurvivesARestart) {
-  TempDir dir("magcal-rmrf");
-  const fs::path state = dir.path() / "state";
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state);
-  const auto started = daemon->post("/start");
-  ASSERT_EQ(started.status, 201);
-  const std::string id = started.json()["id"];
-  const fs::path session_dir = state / "sessions" / id;
+TEST_F(StorageFaults, SessionDirDeletedMidCollectionIsRewrittenAndSurvivesARestart) {
+  start_daemon();
+  std::string id;
+  ASSERT_NO_FATAL_FAILURE(start_session(id));
+  const fs::path session_dir = session_path(id);
   Bridge bridge(83);
   bridge.send(pty, 300);
   // On disk (not only in memory) before the directory goes.
@@ -459,12 +446,9 @@ TEST(StorageFaults, SessionDirDeletedMidCollectionIsRewrittenAndSurvivesARestart
 // Not a mount: the state dir's path is a regular file, so nothing under it can be made
 // (ENOTDIR) from the start, even for root. Collection and fits go on in memory and both /status
 // and /metrics say the storage is not ok.
-TEST(StorageFaults, UnwritableStateDirIsReportedAndCollectionGoesOnInMemory) {
-  TempDir dir("magcald-state");
-  const fs::path not_a_dir = dir.path() / "state";
-  write_text(not_a_dir, "a file where the state dir should be\n");
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, not_a_dir);
+TEST_F(StorageFaults, UnwritableStateDirIsReportedAndCollectionGoesOnInMemory) {
+  write_text(state, "a file where the state dir should be\n");
+  start_daemon();
   const json storage = daemon->status()["storage"];
   EXPECT_EQ(storage["ok"], false);
   EXPECT_TRUE(storage["error"].is_string());
