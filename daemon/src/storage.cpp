@@ -53,7 +53,10 @@ void sync_gate() {
   const int fd = ::open(gate, O_RDONLY | O_CLOEXEC);
   if (fd < 0) return;
   char byte = 0;
-  while (::read(fd, &byte, 1) > 0 || errno == EINTR) {
+  for (;;) {
+    const ssize_t n = ::read(fd, &byte, 1);
+    if (n > 0 || (n < 0 && errno == EINTR)) continue;
+    break;  // EOF: the last writer closed it
   }
   ::close(fd);
 }
