@@ -549,7 +549,7 @@ std::optional<std::string> SessionStore::write_document(const std::string& sessi
     log::notice(saved + ", written late after " + std::to_string(it->second.failed_writes) +
                 " failed " + (it->second.failed_writes == 1 ? "write" : "writes"));
   else if (it->second.waited_for_session)
-    log::info(saved + ", written once its session.json was");
+    log::info(saved + ", written after its session.json");
   else if (!storage_ok_)
     log::notice(saved + ", written at once (other writes are failing: " +
                 storage_error_.value_or("") + ")");
