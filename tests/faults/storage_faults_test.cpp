@@ -10,12 +10,13 @@
 // in memory, no crash; when space returns the daemon writes everything it held (no hole).
 #include <fcntl.h>
 #include <sched.h>
-#include <sys/ioctl.h>
 #include <sys/mount.h>
 #include <sys/stat.h>
 
 #include <atomic>
 #include <cstring>
+#include <memory>
+#include <optional>
 #include <thread>
 
 #include "fault_support.hpp"
@@ -73,20 +74,52 @@ std::size_t fill(const fs::path& file) {
   return written;
 }
 
-TEST(StorageFaults, FullDiskMidCollectionIsReportedAndEverythingIsWrittenWhenSpaceReturns) {
-  const std::string no_namespace = enter_private_mount_namespace();
-  ASSERT_EQ(no_namespace, "") << "this test needs CAP_SYS_ADMIN to mount a tmpfs";
-  TempDir dir("magcal-enospc");
+// Each test's state dir (below a temp dir of its own; a tmpfs when the test mounts one), a pty
+// playing the bridge and the daemon on them.
+class StorageFaults : public ::testing::Test {
+ protected:
+  // A tmpfs of `size` ("256k") on the state dir, in a private mount namespace.
+  void mount_tmpfs(const std::string& size) {
+    const std::string no_namespace = enter_private_mount_namespace();
+    ASSERT_EQ(no_namespace, "") << "this test needs CAP_SYS_ADMIN to mount a tmpfs";
+    fs::create_directory(state);
+    tmpfs.emplace(state, size);
+    ASSERT_EQ(tmpfs->error(), "");
+  }
+  // The daemon on the pty and the state dir, `env` added to its environment.
+  void start_daemon(const std::vector<std::string>& env = {}) {
+    daemon = daemon_on(pty.slave_path(), {}, state, env);
+  }
+  // POST /start: the new session's id.
+  void start_session(std::string& id) {
+    const auto started = daemon->post("/start");
+    ASSERT_EQ(started.status, 201) << started.body;
+    id = started.json()["id"];
+  }
+  // A session of 500 samples from a bridge of `seed`, stopped and fitted: a calibration.
+  void fitted_session(std::uint64_t seed, std::string& id) {
+    ASSERT_NO_FATAL_FAILURE(start_session(id));
+    Bridge bridge(seed);
+    bridge.send(pty, 500);
+    ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
+    ASSERT_EQ(daemon->post("/stop").status, 200);
+    ASSERT_EQ(daemon->post("/fit").status, 200);
+  }
+  fs::path session_path(const std::string& id) const { return state / "sessions" / id; }
+
+  TempDir dir{"magcal-storage"};
   const fs::path state = dir.path() / "state";
-  fs::create_directory(state);
-  TinyTmpfs tmpfs(state, "256k");
-  ASSERT_EQ(tmpfs.error(), "");
+  std::optional<TinyTmpfs> tmpfs;
   PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state);
-  const auto started = daemon->post("/start");
-  ASSERT_EQ(started.status, 201);
-  const std::string id = started.json()["id"];
-  const fs::path samples_file = state / "sessions" / id / "samples.csv";
+  std::unique_ptr<DaemonProcess> daemon;
+};
+
+TEST_F(StorageFaults, FullDiskMidCollectionIsReportedAndEverythingIsWrittenWhenSpaceReturns) {
+  ASSERT_NO_FATAL_FAILURE(mount_tmpfs("256k"));
+  start_daemon();
+  std::string id;
+  ASSERT_NO_FATAL_FAILURE(start_session(id));
+  const fs::path samples_file = session_path(id) / "samples.csv";
   Bridge bridge(61);
   Streamer streamer(bridge, pty.master_fd(), 200);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) >= 200; }, 5s));
@@ -159,28 +192,20 @@ TEST(StorageFaults, FullDiskMidCollectionIsReportedAndEverythingIsWrittenWhenSpa
             << " s after space returned; " << on_disk.size() << " of " << total
             << " samples on disk after stop\n";
   EXPECT_EQ(on_disk, bridge.sent()) << "samples.csv has a hole or extra lines";
-  const json saved = json::parse(read_text(state / "sessions" / id / "session.json"));
+  const json saved = json::parse(read_text(session_path(id) / "session.json"));
   EXPECT_EQ(saved["samples"], total);
   EXPECT_TRUE(daemon->running());
 }
 
-TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable) {
-  const std::string no_namespace = enter_private_mount_namespace();
-  ASSERT_EQ(no_namespace, "") << "this test needs CAP_SYS_ADMIN to mount a tmpfs";
-  TempDir dir("magcal-erofs");
-  const fs::path state = dir.path() / "state";
-  fs::create_directory(state);
-  TinyTmpfs tmpfs(state, "4m");
-  ASSERT_EQ(tmpfs.error(), "");
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state);
+TEST_F(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable) {
+  ASSERT_NO_FATAL_FAILURE(mount_tmpfs("4m"));
+  start_daemon();
   ASSERT_EQ(daemon->status()["storage"]["ok"], true);
 
   // Read-only under the running daemon (it holds no file open for writing while idle).
-  ASSERT_EQ(tmpfs.remount(/*read_only=*/true), "");
-  const auto started = daemon->post("/start");
-  ASSERT_EQ(started.status, 201) << started.body;
-  const std::string id = started.json()["id"];
+  ASSERT_EQ(tmpfs->remount(/*read_only=*/true), "");
+  std::string id;
+  ASSERT_NO_FATAL_FAILURE(start_session(id));
   Bridge bridge(71);
   bridge.send(pty, 300);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 300; }, 5s));
@@ -198,10 +223,10 @@ TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable
   EXPECT_EQ(daemon->post("/fit").status, 200);  // fits what is in memory
   bridge.send(pty, 200);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
-  EXPECT_FALSE(fs::exists(state / "sessions" / id));
+  EXPECT_FALSE(fs::exists(session_path(id)));
 
   // Writable again: the session's files appear with every sample collected meanwhile.
-  ASSERT_EQ(tmpfs.remount(/*read_only=*/false), "");
+  ASSERT_EQ(tmpfs->remount(/*read_only=*/false), "");
   const auto writable = Clock::now();
   ASSERT_TRUE(wait_until(
       [&] {
@@ -214,9 +239,9 @@ TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable
   bridge.send(pty, 100);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 5s));
   ASSERT_EQ(daemon->post("/stop").status, 200);
-  const auto on_disk = parse_samples_csv(read_text(state / "sessions" / id / "samples.csv"));
+  const auto on_disk = parse_samples_csv(read_text(session_path(id) / "samples.csv"));
   // The fit made while read-only is written once the disk takes writes again.
-  const fs::path result_file = state / "sessions" / id / "result.json";
+  const fs::path result_file = session_path(id) / "result.json";
   const fs::path latest_file = state / "latest_result.json";
   const bool result_written =
       wait_until([&] { return fs::exists(result_file) && fs::exists(latest_file); }, 5s);
@@ -230,7 +255,7 @@ TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable
   const json served = daemon->get("/result").json();
   EXPECT_EQ(json::parse(read_text(result_file))["result"], served);
   EXPECT_EQ(json::parse(read_text(latest_file))["result"], served);
-  EXPECT_EQ(json::parse(read_text(state / "sessions" / id / "session.json"))["has_result"], true);
+  EXPECT_EQ(json::parse(read_text(session_path(id) / "session.json"))["has_result"], true);
   EXPECT_TRUE(daemon->running());
 
   // And it survives a restart.
@@ -243,27 +268,14 @@ TEST(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable
 
 // A verification made while the state dir is read-only is answered, reported like any failed
 // write, and written by a later sync pass once the dir takes writes, as a fit made then is.
-TEST(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {
-  const std::string no_namespace = enter_private_mount_namespace();
-  ASSERT_EQ(no_namespace, "") << "this test needs CAP_SYS_ADMIN to mount a tmpfs";
-  TempDir dir("magcal-erofs-verify");
-  const fs::path state = dir.path() / "state";
-  fs::create_directory(state);
-  TinyTmpfs tmpfs(state, "4m");
-  ASSERT_EQ(tmpfs.error(), "");
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state);
-  const auto started = daemon->post("/start");
-  ASSERT_EQ(started.status, 201);
-  const std::string id = started.json()["id"];
-  Bridge bridge(73);
-  bridge.send(pty, 500);
-  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
-  ASSERT_EQ(daemon->post("/stop").status, 200);
-  ASSERT_EQ(daemon->post("/fit").status, 200);
-  const fs::path file = state / "sessions" / id / "verification.json";
+TEST_F(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {
+  ASSERT_NO_FATAL_FAILURE(mount_tmpfs("4m"));
+  start_daemon();
+  std::string id;
+  ASSERT_NO_FATAL_FAILURE(fitted_session(73, id));
+  const fs::path file = session_path(id) / "verification.json";
 
-  ASSERT_EQ(tmpfs.remount(/*read_only=*/true), "");
+  ASSERT_EQ(tmpfs->remount(/*read_only=*/true), "");
   const auto verified = daemon->post("/verify", R"({"calibration": "latest"})");
   ASSERT_EQ(verified.status, 200) << verified.body;
   const json storage = daemon->status()["storage"];
@@ -272,7 +284,7 @@ TEST(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {
       << storage.dump();
   EXPECT_FALSE(fs::exists(file));
 
-  ASSERT_EQ(tmpfs.remount(/*read_only=*/false), "");
+  ASSERT_EQ(tmpfs->remount(/*read_only=*/false), "");
   ASSERT_TRUE(wait_until([&] { return fs::exists(file); }, 5s))
       << "the verification was never written\n"
       << daemon->log_text();
@@ -280,7 +292,8 @@ TEST(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {
   EXPECT_EQ(saved["result_seq"], 2);
   EXPECT_EQ(saved["verification"], verified.json());
   EXPECT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 5s));
-  EXPECT_NE(daemon->log_text().find("saved the verification of session " + id + " written late"),
+  EXPECT_NE(daemon->log_text().find("saved the verification of session " + id +
+                                    ", written late after 1 failed write"),
             std::string::npos)
       << daemon->log_text();
 
@@ -294,51 +307,59 @@ TEST(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {
   EXPECT_EQ(results["results"][0]["verification"], verified.json());
 }
 
-// A sync pass stuck in a write (the rewrite of a deleted samples.csv into a FIFO nobody reads,
-// standing in for a disk that hangs) holds the writer's lock. POST /verify must still be
-// answered, its file written, while that pass is stuck; and nothing is lost once it goes on.
-TEST(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
-  TempDir dir("magcal-stuck");
-  const fs::path state = dir.path() / "state";
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state);
-  // A fitted session to verify, then a collecting one whose samples rewrite gets stuck.
-  const auto first = daemon->post("/start");
-  ASSERT_EQ(first.status, 201);
-  const std::string fitted = first.json()["id"];
-  Bridge calibration_bridge(91);
-  calibration_bridge.send(pty, 500);
-  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
-  ASSERT_EQ(daemon->post("/stop").status, 200);
-  ASSERT_EQ(daemon->post("/fit").status, 200);
-  const auto second = daemon->post("/start");
-  ASSERT_EQ(second.status, 201);
-  const std::string collecting = second.json()["id"];
-  const fs::path session_dir = state / "sessions" / collecting;
-  Bridge bridge(92);
-  // ~8 KB of sample lines: any rewrite of them overfills the FIFO's 4 KiB below.
-  bridge.send(pty, 600);
-  ASSERT_TRUE(wait_until(
-      [&] { return parse_samples_csv(read_text(session_dir / "samples.csv")).size() == 600; }, 5s));
+// Storage failing for another session only (a directory stands at its session.json.tmp): a
+// verification written at the first try is logged as written at once, not as late.
+TEST_F(StorageFaults, AVerificationWrittenAtOnceWhileAnotherWriteFailsIsNotLoggedAsLate) {
+  start_daemon();
+  std::string fitted, second;
+  ASSERT_NO_FATAL_FAILURE(fitted_session(95, fitted));
+  ASSERT_NO_FATAL_FAILURE(start_session(second));
+  const fs::path blocker = session_path(second) / "session.json.tmp";
+  ASSERT_TRUE(fs::create_directory(blocker));
+  ASSERT_EQ(daemon->post("/stop").status, 200);  // its session.json cannot be written
+  ASSERT_EQ(daemon->status()["storage"]["ok"], false) << daemon->status()["storage"].dump();
 
-  // The rewrite's temp file is a FIFO whose one-page buffer we never read while the pass runs.
-  const fs::path fifo = session_dir / "samples.csv.tmp";
-  ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0) << std::strerror(errno);
-  const int reader = ::open(fifo.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
-  ASSERT_GE(reader, 0) << std::strerror(errno);
-  const int capacity = ::fcntl(reader, F_SETPIPE_SZ, 4096);
-  ASSERT_GT(capacity, 0) << std::strerror(errno);
-  const auto buffered = [&] {
-    int bytes = 0;
-    return ::ioctl(reader, FIONREAD, &bytes) == 0 ? bytes : -1;
-  };
-  fs::remove(session_dir / "samples.csv");
-  bridge.send(pty, 200);  // written to the deleted file: the next pass finds it and rewrites
-  ASSERT_TRUE(wait_until([&] { return buffered() == capacity; }, 10s))
-      << "the rewrite never filled the FIFO: " << buffered() << " of " << capacity << " bytes\n"
+  const auto verified =
+      daemon->post("/verify", json{{"calibration", fitted}, {"session", fitted}}.dump());
+  ASSERT_EQ(verified.status, 200) << verified.body;
+  EXPECT_TRUE(fs::exists(session_path(fitted) / "verification.json"));
+  const std::string log = daemon->log_text();
+  EXPECT_NE(log.find("saved the verification of session " + fitted + ", written at once"),
+            std::string::npos)
+      << log;
+  EXPECT_EQ(log.find("written late"), std::string::npos) << log;
+  fs::remove(blocker);
+  EXPECT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 5s));
+}
+
+// A sync pass stuck in a samples fdatasync holds the writer's lock: MAGCAL_SYNC_GATE names a FIFO
+// the daemon waits on before each fdatasync, standing in for a disk whose sync hangs, for as long
+// as this test holds it. POST /verify must still be answered, its file written, while that pass
+// is stuck; and nothing is lost once it goes on.
+TEST_F(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
+  const fs::path gate = dir.path() / "sync-gate";
+  start_daemon({"MAGCAL_SYNC_GATE=" + gate.string()});
+  // A fitted session to verify, then a collecting one whose samples sync gets stuck.
+  std::string fitted, collecting;
+  ASSERT_NO_FATAL_FAILURE(fitted_session(91, fitted));
+  ASSERT_NO_FATAL_FAILURE(start_session(collecting));
+  const fs::path samples_file = session_path(collecting) / "samples.csv";
+  Bridge bridge(92);
+  bridge.send(pty, 600);
+  ASSERT_TRUE(
+      wait_until([&] { return parse_samples_csv(read_text(samples_file)).size() == 600; }, 5s));
+
+  // The gate closes: the next samples sync waits in its open() for a writer. Opening it here
+  // succeeds only once the daemon is there; holding it open keeps the daemon's read() waiting.
+  ASSERT_EQ(::mkfifo(gate.c_str(), 0600), 0) << std::strerror(errno);
+  const auto open_writer = [&] { return ::open(gate.c_str(), O_WRONLY | O_NONBLOCK | O_CLOEXEC); };
+  bridge.send(pty, 200);
+  int holder = -1;
+  ASSERT_TRUE(wait_until([&] { return (holder = open_writer()) >= 0; }, 10s))
+      << "no samples sync reached the gate\n"
       << daemon->log_text();
 
-  // The pass is stuck in write() with the writer's lock; the verify must not wait for it.
+  // The pass is stuck with the writer's lock; the verify must not wait for it.
   std::atomic<bool> answered{false};
   HttpResult verified;
   std::thread verify([&] {
@@ -346,29 +367,27 @@ TEST(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
     answered = true;
   });
   const bool answered_while_stuck = wait_until([&] { return answered.load(); }, 30s);
-  const bool still_stuck = buffered() == capacity;
-  // Let the pass go on whatever happened: read the FIFO until the daemon closes it.
-  const int flags = ::fcntl(reader, F_GETFL);
-  ::fcntl(reader, F_SETFL, flags & ~O_NONBLOCK);
-  char drain[4096];
-  while (::read(reader, drain, sizeof drain) > 0) {
-  }
-  ::close(reader);
+  const int probe = open_writer();  // succeeds while the daemon still reads the gate
+  const bool still_stuck = probe >= 0;
+  if (probe >= 0) ::close(probe);
+  // Let the pass go on whatever happened: the gate opens for good, the daemon reads EOF.
+  fs::remove(gate);
+  ::close(holder);
   verify.join();
   ASSERT_TRUE(answered_while_stuck) << "POST /verify waited for the stuck sync pass";
   EXPECT_TRUE(still_stuck);
   ASSERT_EQ(verified.status, 200) << verified.body;
-  const json saved = json::parse(read_text(state / "sessions" / fitted / "verification.json"));
+  const json saved = json::parse(read_text(session_path(fitted) / "verification.json"));
   EXPECT_EQ(saved["verification"], verified.json());
   EXPECT_EQ(saved["result_seq"], 2);
 
-  // The stuck rewrite failed (a FIFO cannot be synced) and the next one wrote every sample.
+  // The stuck sync went on, and every sample reached the file.
   bridge.send(pty, 100);
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 900; }, 10s));
   ASSERT_EQ(daemon->post("/stop").status, 200);
   EXPECT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 5s))
       << daemon->status()["storage"].dump();
-  EXPECT_EQ(parse_samples_csv(read_text(session_dir / "samples.csv")), bridge.sent())
+  EXPECT_EQ(parse_samples_csv(read_text(samples_file)), bridge.sent())
       << "samples.csv has a hole or extra lines";
   EXPECT_TRUE(daemon->running());
 }
@@ -378,15 +397,11 @@ TEST(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
 // restart. Expected: reported in /status storage.rewritten and the log, naming the session; the
 // directory, session.json and samples.csv written again from memory; every sample after a
 // restart.
-TEST(StorageFaults, SessionDirDeletedMidCollectionIsRewrittenAndSurvivesARestart) {
-  TempDir dir("magcal-rmrf");
-  const fs::path state = dir.path() / "state";
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state);
-  const auto started = daemon->post("/start");
-  ASSERT_EQ(started.status, 201);
-  const std::string id = started.json()["id"];
-  const fs::path session_dir = state / "sessions" / id;
+TEST_F(StorageFaults, SessionDirDeletedMidCollectionIsRewrittenAndSurvivesARestart) {
+  start_daemon();
+  std::string id;
+  ASSERT_NO_FATAL_FAILURE(start_session(id));
+  const fs::path session_dir = session_path(id);
   Bridge bridge(83);
   bridge.send(pty, 300);
   // On disk (not only in memory) before the directory goes.
@@ -431,12 +446,9 @@ TEST(StorageFaults, SessionDirDeletedMidCollectionIsRewrittenAndSurvivesARestart
 // Not a mount: the state dir's path is a regular file, so nothing under it can be made
 // (ENOTDIR) from the start, even for root. Collection and fits go on in memory and both /status
 // and /metrics say the storage is not ok.
-TEST(StorageFaults, UnwritableStateDirIsReportedAndCollectionGoesOnInMemory) {
-  TempDir dir("magcald-state");
-  const fs::path not_a_dir = dir.path() / "state";
-  write_text(not_a_dir, "a file where the state dir should be\n");
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, not_a_dir);
+TEST_F(StorageFaults, UnwritableStateDirIsReportedAndCollectionGoesOnInMemory) {
+  write_text(state, "a file where the state dir should be\n");
+  start_daemon();
   const json storage = daemon->status()["storage"];
   EXPECT_EQ(storage["ok"], false);
   EXPECT_TRUE(storage["error"].is_string());
