@@ -80,56 +80,63 @@ std::array<double, 3> corrected_moment(const MomentSums& m, int a, int b, int c)
   return poly;
 }
 
+// The number of parameters of each model's basis (model_basis).
+template <Model M>
+constexpr int kModelTerms = M == Model::offset     ? 5
+                            : M == Model::diagonal ? 7
+                                                   : kQuadricTerms;
+
+template <int N>
+using Square = Eigen::Matrix<double, N, N>;
+
 // Maps a model's parameters to the full quadric's ten coefficients: theta_full = B theta_model.
 // The cross terms carry sqrt(2) so that |theta| over the quadratic part equals |A|_F, which makes
-// the constraint |theta| = 1 independent of the orientation of the axes.
-Eigen::MatrixXd model_basis(Model model) {
-  const double sqrt2 = std::sqrt(2.0);
-  switch (model) {
-    case Model::offset: {
-      // x^2 + y^2 + z^2 (scaled so |A|_F = theta_0), x, y, z, 1
-      Eigen::MatrixXd basis = Eigen::MatrixXd::Zero(kQuadricTerms, 5);
-      const double third = 1.0 / std::sqrt(3.0);
-      basis(0, 0) = third;
-      basis(1, 0) = third;
-      basis(2, 0) = third;
-      for (int k = 0; k < 4; ++k) basis(6 + k, 1 + k) = 1;
-      return basis;
-    }
-    case Model::diagonal: {
-      // x^2, y^2, z^2, x, y, z, 1
-      Eigen::MatrixXd basis = Eigen::MatrixXd::Zero(kQuadricTerms, 7);
-      for (int k = 0; k < 3; ++k) basis(k, k) = 1;
-      for (int k = 0; k < 4; ++k) basis(6 + k, 3 + k) = 1;
-      return basis;
-    }
-    case Model::full:
-    case Model::automatic:
-      break;
+// the constraint |theta| = 1 independent of the orientation of the axes. Fixed sizes: a solve
+// makes dozens of eigendecompositions, and dynamic ones spent as long in allocation and size
+// checks as in the arithmetic.
+template <Model M>
+Eigen::Matrix<double, kQuadricTerms, kModelTerms<M>> model_basis() {
+  Eigen::Matrix<double, kQuadricTerms, kModelTerms<M>> basis;
+  basis.setZero();
+  if constexpr (M == Model::offset) {
+    // x^2 + y^2 + z^2 (scaled so |A|_F = theta_0), x, y, z, 1
+    const double third = 1.0 / std::sqrt(3.0);
+    basis(0, 0) = third;
+    basis(1, 0) = third;
+    basis(2, 0) = third;
+    for (int k = 0; k < 4; ++k) basis(6 + k, 1 + k) = 1;
+  } else if constexpr (M == Model::diagonal) {
+    // x^2, y^2, z^2, x, y, z, 1
+    for (int k = 0; k < 3; ++k) basis(k, k) = 1;
+    for (int k = 0; k < 4; ++k) basis(6 + k, 3 + k) = 1;
+  } else {
+    const double sqrt2 = std::sqrt(2.0);
+    basis.setIdentity();
+    basis(3, 3) = sqrt2;
+    basis(4, 4) = sqrt2;
+    basis(5, 5) = sqrt2;
   }
-  Eigen::MatrixXd basis = Eigen::MatrixXd::Identity(kQuadricTerms, kQuadricTerms);
-  basis(3, 3) = sqrt2;
-  basis(4, 4) = sqrt2;
-  basis(5, 5) = sqrt2;
   return basis;
 }
 
+template <int N>
 struct EigenAtNoise {
   double lambda = 0;      // smallest eigenvalue of Psi(s)
   double derivative = 0;  // d lambda / d s (first-order perturbation)
-  Eigen::VectorXd vector;
+  Eigen::Matrix<double, N, 1> vector = Eigen::Matrix<double, N, 1>::Zero();
   bool ok = false;
 };
 
+template <int N>
 class NoiseRootSearch {
  public:
-  NoiseRootSearch(const Eigen::MatrixXd& c0, const Eigen::MatrixXd& c1, const Eigen::MatrixXd& c2)
+  NoiseRootSearch(const Square<N>& c0, const Square<N>& c1, const Square<N>& c2)
       : c0_(c0), c1_(c1), c2_(c2) {}
 
-  EigenAtNoise at(double s) const {
-    EigenAtNoise out;
-    const Eigen::MatrixXd psi = c0_ + s * c1_ + (s * s) * c2_;
-    Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> solver(psi);
+  EigenAtNoise<N> at(double s) const {
+    EigenAtNoise<N> out;
+    const Square<N> psi = c0_ + s * c1_ + (s * s) * c2_;
+    const Eigen::SelfAdjointEigenSolver<Square<N>> solver(psi);
     if (solver.info() != Eigen::Success) return out;
     out.lambda = solver.eigenvalues()(0);
     out.vector = solver.eigenvectors().col(0);
@@ -138,8 +145,20 @@ class NoiseRootSearch {
     return out;
   }
 
+  // lambda_min(Psi(s)) alone, for the steps that only bracket the root: without the
+  // eigenvectors the solver skips accumulating its rotations, and the eigenvalues it finds are
+  // the same (the same rotations of the same diagonal). nullopt when the solver fails.
+  std::optional<double> lambda_at(double s) const {
+    const Square<N> psi = c0_ + s * c1_ + (s * s) * c2_;
+    const Eigen::SelfAdjointEigenSolver<Square<N>> solver(psi, Eigen::EigenvaluesOnly);
+    if (solver.info() != Eigen::Success || !std::isfinite(solver.eigenvalues()(0))) {
+      return std::nullopt;
+    }
+    return solver.eigenvalues()(0);
+  }
+
  private:
-  Eigen::MatrixXd c0_, c1_, c2_;
+  Square<N> c0_, c1_, c2_;
 };
 
 }  // namespace
@@ -208,14 +227,17 @@ ScatterPolynomial build_scatter(const MomentSums& moments) {
   return psi;
 }
 
-AlsOutcome solve_als(const MomentSums& moments, Model model, std::optional<double> noise_hint) {
+namespace {
+
+template <Model M>
+AlsOutcome solve_in_basis(const ScatterPolynomial& full, std::optional<double> noise_hint) {
+  constexpr int N = kModelTerms<M>;
   AlsOutcome outcome;
-  const ScatterPolynomial full = build_scatter(moments);
-  const Eigen::MatrixXd basis = model_basis(model);
-  const Eigen::MatrixXd c0 = basis.transpose() * full.c0 * basis;
-  const Eigen::MatrixXd c1 = basis.transpose() * full.c1 * basis;
-  const Eigen::MatrixXd c2 = basis.transpose() * full.c2 * basis;
-  const NoiseRootSearch search(c0, c1, c2);
+  const auto basis = model_basis<M>();
+  const Square<N> c0 = basis.transpose() * full.c0 * basis;
+  const Square<N> c1 = basis.transpose() * full.c1 * basis;
+  const Square<N> c2 = basis.transpose() * full.c2 * basis;
+  const NoiseRootSearch<N> search(c0, c1, c2);
 
   // Psi(0) is positive semi-definite; its largest eigenvalue sets the scale of "zero".
   const double scale = c0.norm();
@@ -228,14 +250,14 @@ AlsOutcome solve_als(const MomentSums& moments, Model model, std::optional<doubl
   // mean noise larger than the field itself: no such root is physical.
   constexpr double kMaxNoiseVariance = 1.0;
 
-  EigenAtNoise at_zero = search.at(0);
-  if (!at_zero.ok) {
+  const std::optional<double> at_zero = search.lambda_at(0);
+  if (!at_zero) {
     outcome.failure = AlsFailure::eigen_failure;
     return outcome;
   }
   double root = 0;
-  EigenAtNoise at_root = at_zero;
-  if (at_zero.lambda > zero_tolerance) {
+  EigenAtNoise<N> at_root;
+  if (*at_zero > zero_tolerance) {
     // Bracket the smallest root: lo has lambda > 0, hi has lambda <= 0.
     double lo = 0;
     double hi = 0;
@@ -243,19 +265,19 @@ AlsOutcome solve_als(const MomentSums& moments, Model model, std::optional<doubl
     if (noise_hint && *noise_hint > 0 && *noise_hint < kMaxNoiseVariance) {
       double guess_lo = *noise_hint * 0.5;
       double guess_hi = *noise_hint * 2.0;
-      EigenAtNoise e_lo = search.at(guess_lo);
-      while (e_lo.ok && e_lo.lambda <= 0 && guess_lo > 1e-300) {
+      std::optional<double> e_lo = search.lambda_at(guess_lo);
+      while (e_lo && *e_lo <= 0 && guess_lo > 1e-300) {
         guess_hi = guess_lo;
         guess_lo *= 0.25;
-        e_lo = search.at(guess_lo);
+        e_lo = search.lambda_at(guess_lo);
       }
-      EigenAtNoise e_hi = search.at(guess_hi);
-      while (e_hi.ok && e_hi.lambda > 0 && guess_hi < kMaxNoiseVariance) {
+      std::optional<double> e_hi = search.lambda_at(guess_hi);
+      while (e_hi && *e_hi > 0 && guess_hi < kMaxNoiseVariance) {
         guess_lo = guess_hi;
         guess_hi *= 4;
-        e_hi = search.at(guess_hi);
+        e_hi = search.lambda_at(guess_hi);
       }
-      if (e_lo.ok && e_hi.ok && e_lo.lambda > 0 && e_hi.lambda <= 0) {
+      if (e_lo && e_hi && *e_lo > 0 && *e_hi <= 0) {
         lo = guess_lo;
         hi = guess_hi;
         bracketed = true;
@@ -265,12 +287,12 @@ AlsOutcome solve_als(const MomentSums& moments, Model model, std::optional<doubl
       // Scan upward in steps of sqrt(10) so that the first (smallest) root is bracketed.
       double s = 1e-14;
       while (s <= kMaxNoiseVariance) {
-        const EigenAtNoise e = search.at(s);
-        if (!e.ok) {
+        const std::optional<double> e = search.lambda_at(s);
+        if (!e) {
           outcome.failure = AlsFailure::eigen_failure;
           return outcome;
         }
-        if (e.lambda <= 0) {
+        if (*e <= 0) {
           hi = s;
           bracketed = true;
           break;
@@ -286,7 +308,7 @@ AlsOutcome solve_als(const MomentSums& moments, Model model, std::optional<doubl
     // Safeguarded Newton: lambda_min(s) is smooth near a simple root.
     double x = 0.5 * (lo + hi);
     for (int iteration = 0; iteration < 200; ++iteration) {
-      const EigenAtNoise e = search.at(x);
+      const EigenAtNoise<N> e = search.at(x);
       if (!e.ok) {
         outcome.failure = AlsFailure::eigen_failure;
         return outcome;
@@ -304,9 +326,15 @@ AlsOutcome solve_als(const MomentSums& moments, Model model, std::optional<doubl
       if (std::abs(next - x) <= 1e-15 * x) break;
       x = next;
     }
+  } else {
+    at_root = search.at(0);
+    if (!at_root.ok) {
+      outcome.failure = AlsFailure::eigen_failure;
+      return outcome;
+    }
   }
 
-  const Eigen::VectorXd theta = basis * at_root.vector;
+  const Eigen::Matrix<double, kQuadricTerms, 1> theta = basis * at_root.vector;
   QuadricSolution q;
   q.A << theta(0), theta(3) / 2, theta(4) / 2,  //
       theta(3) / 2, theta(1), theta(5) / 2,     //
@@ -320,6 +348,22 @@ AlsOutcome solve_als(const MomentSums& moments, Model model, std::optional<doubl
   }
   outcome.solution = q;
   return outcome;
+}
+
+}  // namespace
+
+AlsOutcome solve_als(const MomentSums& moments, Model model, std::optional<double> noise_hint) {
+  const ScatterPolynomial full = build_scatter(moments);
+  switch (model) {
+    case Model::offset:
+      return solve_in_basis<Model::offset>(full, noise_hint);
+    case Model::diagonal:
+      return solve_in_basis<Model::diagonal>(full, noise_hint);
+    case Model::full:
+    case Model::automatic:
+      break;
+  }
+  return solve_in_basis<Model::full>(full, noise_hint);
 }
 
 std::optional<Ellipsoid> quadric_to_ellipsoid(const QuadricSolution& quadric) {
