@@ -461,21 +461,33 @@ class OutlierRounds {
   // Measures every sample's residual under `e`, for kth() and propose().
   void measure(const InputEllipsoid& e) {
     residual_ = detail::ResidualOf(e.A, e.b);
-    histogram_.clear();
     if (held_ != nullptr) {
       const std::span<double> values = residuals_->values();
+      if (select_all()) {
+        for (std::size_t i = 0; i < held_->size(); ++i) values[i] = residual_((*held_)[i]);
+        return;
+      }
+      histogram_.clear();
       for (std::size_t i = 0; i < held_->size(); ++i) {
         values[i] = residual_((*held_)[i]);
         histogram_.add(values[i]);
       }
       return;
     }
+    histogram_.clear();
     for_each_sample(
         samples_, [this](std::size_t, const Eigen::Vector3d& m) { histogram_.add(residual_(m)); });
   }
 
   // The k-th smallest (0-based) residual measured.
   double kth(std::size_t k) {
+    if (held_ != nullptr && select_all()) {
+      const std::span<const double> values = residuals_->values();
+      work_.assign(values.begin(), values.end());
+      const auto at = work_.begin() + static_cast<std::ptrdiff_t>(k);
+      std::nth_element(work_.begin(), at, work_.end());
+      return *at;
+    }
     if (held_ != nullptr) return kth_smallest(residuals_->values(), histogram_, k, work_);
     return kth_smallest_in_passes(samples_, residual_, histogram_, k);
   }
@@ -531,6 +543,11 @@ class OutlierRounds {
   }
 
  private:
+  // Few samples in memory are selected among all of them: clearing the histogram's 256 KiB
+  // and scanning it cost more than a selection over a copy of a few thousand residuals.
+  static constexpr std::size_t kSelectAll = 4096;
+  bool select_all() const { return held_->size() <= kSelectAll; }
+
   const SamplePasses& samples_;
   const std::vector<Eigen::Vector3d>* held_;
   Scaling scaling_;
@@ -635,7 +652,8 @@ struct CandidateOutcome {
   FitRefusal refusal;
 };
 
-double largest_abs(const Eigen::MatrixXd& m) {
+template <typename Derived>
+double largest_abs(const Eigen::MatrixBase<Derived>& m) {
   return m.cwiseAbs().maxCoeff();
 }
 
@@ -806,10 +824,8 @@ CandidateOutcome fit_model(const SamplePasses& samples, Model model, const FitOp
   RobustOutcome robust = robust_fit(samples, model, options, start);
   if (!robust.fit) return refused(robust.refusal.code, robust.refusal.message);
   const double target = options.field.value_or(1.0);
-  Solved main =
-      solve_moments(total_of(robust.fit->groups), model, robust.fit->scaling, std::nullopt);
-  if (!main.ellipsoid) return refused(main.refusal.code, main.refusal.message);
-  const InputEllipsoid& e = *main.ellipsoid;
+  // The fit of the final selection's sums: solving them again gave the same bits.
+  const InputEllipsoid& e = robust.fit->ellipsoid;
   const auto K = k_from_a(e.A, options.form, target);
   if (!K) {
     return refused(RefusalCode::numerical_failure,

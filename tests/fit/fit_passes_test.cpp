@@ -130,6 +130,11 @@ std::vector<Case> cases() {
   magcal::fit::testing::add_outliers(spiky, 0.02, 300.0, 7);
   out.push_back({"2 % outliers", spiky});
   out.push_back({"30 samples", generate_samples(truth, 30, 1.0, 3)});
+  // Few samples in memory: the rounds select among all residuals, without the histogram that
+  // samples read again are selected by.
+  auto few = generate_samples(truth, 3000, 3.0, 8);
+  magcal::fit::testing::add_outliers(few, 0.02, 300.0, 8);
+  out.push_back({"3000 samples, 2 % outliers", few});
   // A sensor left still for a while: 40000 equal samples, whose equal residuals fill one bucket
   // of the median's histogram past what is collected, down to the last bit.
   auto still = generate_samples(truth, 6000, 1.0, 5);
