@@ -1135,9 +1135,10 @@ namespace {
 class LineStream {
  public:
   explicit LineStream(SampleFileReader& reader)
-      // Zeroed, with kLineSlackBytes after the last byte a line can hold: parse_plain_line
-      // reads there.
-      : reader_(reader), buffer_(new char[kMaxLineBytes + kLineSlackBytes]()) {}
+      // kLineSlackBytes after the last byte a line can hold: parse_plain_line reads there.
+      // Not zeroed as a whole (256 KiB, a memset and 64 page faults for a file of a few
+      // lines): run() zeroes the slack after each read's bytes, the only unwritten bytes read.
+      : reader_(reader), buffer_(new char[kMaxLineBytes + kLineSlackBytes]) {}
 
   template <typename ReadSome>
   void run(ReadSome&& read_some) {
@@ -1145,6 +1146,7 @@ class LineStream {
     bool bom_checked = false;
     while (true) {
       const std::size_t got = read_some(buffer_.get() + held, kMaxLineBytes - held);
+      std::memset(buffer_.get() + held + got, 0, kLineSlackBytes);
       const bool at_end = got == 0;
       std::string_view data(buffer_.get(), held + got);
       if (!bom_checked) {
