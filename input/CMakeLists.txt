@@ -3,8 +3,9 @@
 add_library(magcal_input STATIC src/sample_file.cpp src/small_file.cpp
   src/token_file.cpp)
 target_include_directories(magcal_input PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-# zlib: gzip-compressed sample files (read_sample_path).
+# zlib: gzip-compressed sample files (read_sample_path). magcal_protocol: a labelled line
+# ("X: 12  Y: -5  Z: 300") is read by the ascii decoder's own line parser, as magcald reads it.
 find_package(ZLIB REQUIRED)
 target_link_libraries(magcal_input
   PUBLIC Eigen3::Eigen magcal_units
-  PRIVATE nlohmann_json::nlohmann_json magcal_warnings ZLIB::ZLIB)
+  PRIVATE nlohmann_json::nlohmann_json magcal_protocol magcal_warnings ZLIB::ZLIB)

@@ -53,7 +53,9 @@ constexpr const char* kFitAbout =
     "--driver is given); lines naming two chips are an error.\n"
     "Also read: Arduino serial-monitor timestamps\n"
     "('12:01:02.345 -> '), MotionCal 'Raw:' lines, JSON lines ({\"mx\": ..} or {\"mag\": [..]}),\n"
-    "and gzip files (FILE ending in .gz).\n";
+    "lines with axis labels as magcal decode reads them ('X: 12  Y: -5  Z: 300', 'x=12 y=-5\n"
+    "z=300', 'Mag: 12, -5, 300'; values as written, in --units; not mixed with other data\n"
+    "lines), and gzip files (FILE ending in .gz).\n";
 
 struct FitCommandOptions {
   fit::FitOptions fit;
@@ -261,8 +263,8 @@ int run(int argc, char** argv) {
     throw InputError(name + ": " + error.what());
   }
   if (file.sample_count == 0) {
-    // Never "empty" for a file with lines read past: labelled lines ("X: 12  Y: -5  Z: 300",
-    // "Mag: 1, 2, 3") are tagged records to this reader, and magcal decode reads them.
+    // Never "empty" for a file with lines read past: tagged records ("Sensor: HMC5883") and
+    // labelled lines the decoder's grammar refuses look alike to a person.
     std::string why = " (the file is empty or holds only comments)";
     if (file.skipped_lines > 0) {
       why = " (all " + std::to_string(file.skipped_lines) + " data lines were bad)";
@@ -270,8 +272,8 @@ int run(int argc, char** argv) {
       why = " (" + std::to_string(file.ignored_lines) +
             " lines read past as metadata or tagged records" +
             (file.header ? std::string(", and a header line") : std::string()) +
-            "; lines with axis labels, such as 'X: 12  Y: -5  Z: 300', are read by magcal "
-            "decode FILE | magcal fit -)";
+            "; lines with axis labels are read as magcal decode reads them: three numbers, "
+            "labelled x, y, z or not at all, such as 'X: 12  Y: -5  Z: 300')";
     }
     throw InputError(name + ": no samples" + why);
   }

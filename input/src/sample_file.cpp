@@ -26,6 +26,7 @@
 
 #include "magcal/input/sample_file.hpp"
 #include "magcal/motioncal_format.hpp"
+#include "magcal/protocol/decoder.hpp"
 
 namespace magcal::input {
 namespace {
@@ -544,6 +545,15 @@ std::optional<std::string_view> record_tag(std::string_view line) {
   return line.substr(0, i);
 }
 
+// A line the ascii decoder's parser may read as a labelled sample: a tagged record other than
+// MotionCal's ("X: 12  Y: -5  Z: 300", "Mag: 1, 2, 3"), or one with '=', brackets or '|' ("x=12
+// y=-5 z=300", "(12, -5, 300)"), none of which a field of numbers holds. Other lines are read by
+// columns as before, so no file that was read reads otherwise.
+bool may_be_labelled(std::string_view line) {
+  if (const auto tag = record_tag(line)) return *tag != "Raw";
+  return line.find_first_of("=()[]|") != std::string_view::npos;
+}
+
 // Asks for transparent huge pages under a large buffer about to be filled front to back. On
 // this project's VM every first write to a 4 KiB page is a fault: perf of a 1e6-line `magcal
 // fit` put 12 % of it in the stores into the sample vector plus 13 % in the kernel, and with
@@ -632,6 +642,13 @@ class SampleFileReader {
     if (trimmed.front() == '{') {
       feed_json(trimmed, line_number);
       return;
+    }
+    // Before the ';' test: "X: 1; Y: 2; Z: 3" is a labelled line, not a spreadsheet's.
+    if (may_be_labelled(trimmed)) {
+      if (const auto xyz = protocol::parse_ascii_line(trimmed)) {
+        take_labelled(*xyz, line_number);
+        return;
+      }
     }
     // A ';' before any data line: a spreadsheet's export, whose commas are decimal commas.
     if (!semicolon_separated_ && field_count_ == 0 && trimmed.find(';') != std::string_view::npos) {
@@ -769,15 +786,42 @@ class SampleFileReader {
                  std::to_string(file_.sample_count - file_.microtesla_samples) +
                  " data lines of another form, whose unit is not known: one fit needs one unit");
     }
+    // One form per file, as for Raw: lines: columns chosen for the data lines say nothing of
+    // the labelled ones, and two forms in one capture are two sources more likely than one.
+    if (file_.labelled_samples > 0 && file_.labelled_samples != file_.sample_count) {
+      throw SampleFileError(0, "the file mixes " + std::to_string(file_.labelled_samples) +
+                                   " lines with axis labels (from line " +
+                                   std::to_string(first_labelled_line_) + ") with " +
+                                   std::to_string(file_.sample_count - file_.labelled_samples) +
+                                   " data lines of another form: one fit reads one form");
+    }
     if (file_.microtesla_samples > 0) {
       file_.unit = Unit::microtesla;
       file_.unit_source = "MotionCal Raw: lines carry 0.1 uT, read in uT";
     }
-    take_header_unit();
+    // A header before labelled lines (a sketch's banner, "HMC5883 Magnetometer Test") names no
+    // column of theirs, so no unit either.
+    if (file_.labelled_samples == 0) take_header_unit();
     return std::move(file_);
   }
 
  private:
+  // A labelled line's x, y, z: no columns to choose, and its values as magcald's ascii decoder
+  // hands them on in counts or --input-units (its unit words are ignored, as there).
+  void take_labelled(const std::array<double, 3>& xyz, std::size_t line_number) {
+    // The columns would be ignored: an error even with skip_bad, as an unknown column is.
+    if (!options_.columns.empty()) {
+      throw SampleFileError(line_number,
+                            "line " + std::to_string(line_number) +
+                                " names its axes with labels, as every line of its form does: "
+                                "--columns chooses fields of unlabelled lines; leave it out");
+    }
+    state_ = ReaderState::expecting_data;
+    if (first_labelled_line_ == 0) first_labelled_line_ = line_number;
+    ++file_.labelled_samples;
+    keep(Eigen::Vector3d(xyz[0], xyz[1], xyz[2]));
+  }
+
   // "# chip: qmc5883l" (chip_comment_line); other comments say nothing. Files joined together
   // (two GET /samples downloads) have more than one: another chip's samples in the same file
   // would be fitted as one sensor and exported in one chip's frame, so that is an error.
@@ -1116,12 +1160,13 @@ class SampleFileReader {
   std::size_t chip_line_ = 0;          // the first "# chip:" line's number, when there is one
   std::vector<std::string_view> fields_;
   std::optional<std::array<JsonPath, 3>> json_keys_;  // chosen on the first JSON object
-  std::size_t expected_bytes_ = 0;    // the input's size, until the samples are reserved for it
-  std::size_t bytes_fed_ = 0;         // bytes of the lines fed so far
-  std::size_t field_count_ = 0;       // fields of the first data line; 0 before it
-  std::size_t first_data_line_ = 0;   // its line number
-  bool semicolon_separated_ = false;  // fields separated by ';', commas decimal commas
-  std::string semicolon_line_;        // the current line of such a file, as read
+  std::size_t expected_bytes_ = 0;       // the input's size, until the samples are reserved for it
+  std::size_t bytes_fed_ = 0;            // bytes of the lines fed so far
+  std::size_t field_count_ = 0;          // fields of the first data line; 0 before it
+  std::size_t first_data_line_ = 0;      // its line number
+  std::size_t first_labelled_line_ = 0;  // the first labelled sample's line number, or 0
+  bool semicolon_separated_ = false;     // fields separated by ';', commas decimal commas
+  std::string semicolon_line_;           // the current line of such a file, as read
 };
 
 }  // namespace

@@ -97,7 +97,7 @@ bool is_separator(char c) {
 //   item  := [axis (':'|'='|nothing)] number
 // where every item has an axis label (x, y, z once each, same prefix: "mx my mz") or none does,
 // and trailing words are units (is_unit_word: "uT", "mG", ...) that are ignored.
-bool parse_ascii_line(std::string_view line, double xyz[3]) {
+bool parse_ascii_grammar(std::string_view line, double xyz[3]) {
   struct Item {
     std::string_view label;
     double value;
@@ -326,7 +326,7 @@ class AsciiDecoder final : public TextDecoder {
 
  private:
   LineResult parse_line(std::string_view line, double xyz[3]) const override {
-    return parse_ascii_line(line, xyz) ? LineResult::sample : LineResult::bad;
+    return parse_ascii_grammar(line, xyz) ? LineResult::sample : LineResult::bad;
   }
 };
 
@@ -376,3 +376,17 @@ std::unique_ptr<Decoder> make_motioncal_decoder(const DecoderOptions& options) {
 }
 
 }  // namespace magcal::protocol::detail
+
+namespace magcal::protocol {
+
+std::optional<std::array<double, 3>> parse_ascii_line(std::string_view line) {
+  // The checks the decoder makes of every line before its grammar (feed, finish_line).
+  if (line.size() > kMaxLineBytes) return std::nullopt;
+  for (const char c : line)
+    if (!detail::is_text_byte(static_cast<unsigned char>(c))) return std::nullopt;
+  std::array<double, 3> xyz{};
+  if (!detail::parse_ascii_grammar(line, xyz.data())) return std::nullopt;
+  return xyz;
+}
+
+}  // namespace magcal::protocol

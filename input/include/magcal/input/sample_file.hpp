@@ -42,6 +42,9 @@ struct SampleFile {
   // Samples whose unit the format fixes, read in uT: MotionCal Raw: lines (fields of 0.1 uT)
   // read by their default columns. Either 0 or all of them: a file that mixes is an error.
   std::size_t microtesla_samples = 0;
+  // Samples from lines with axis labels ("X: 12  Y: -5  Z: 300"), read as magcald's ascii
+  // decoder reads them. Either 0 or all of them, as microtesla_samples.
+  std::size_t labelled_samples = 0;
   // The samples' unit when the file fixes it (MotionCal Raw: lines, or a header naming the fitted
   // columns x_uT,y_uT,z_uT as magcald's GET /samples writes them), and what fixed it.
   Unit unit = Unit::unknown;
@@ -114,6 +117,15 @@ class SampleFileError : public std::runtime_error {
 //   fields 7-9, and malformed unless it has those 9 fields. Those fields are 0.1 uT: the
 //   sample is in uT (counted in microtesla_samples; with --columns the fields are taken as
 //   they are). Other tagged lines ("Uni:", "Cal1:") are counted in ignored_lines.
+// - A line with axis labels or brackets, as magcald's ascii decoder takes it (protocol/FORMAT.md:
+//   "X: 12  Y: -5  Z: 300", "x=12 y=-5 z=300", "Mag: 1, 2, 3", "(12, -5, 300)", trailing unit
+//   words ignored) is a sample of its three numbers by their labels (counted in
+//   labelled_samples). Tried only on a tagged line other than "Raw:" or one holding '=',
+//   brackets or '|', which a line of number fields never holds; a tagged line it does not take is
+//   counted in ignored_lines as before. Its values are taken as they are, in --units as decode's
+//   are in --input-units. A file mixing such lines with data lines of another form is an error,
+//   and so is --columns with them, both even with skip_bad. A header before them (a sketch's
+//   banner) is read past and fixes no unit.
 // - A line starting with '{' is a JSON object: the three values are the keys named by
 //   `columns`, else the keys holding numbers picked by the header's rule ("mx", "x_uT", "x"),
 //   else an array of three or an

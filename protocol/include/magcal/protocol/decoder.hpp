@@ -11,6 +11,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "magcal/units.hpp"
@@ -114,6 +115,12 @@ struct DecoderOptions {
   Units units = Units::counts;       // wanted unit of the samples handed on
   Units text_units = Units::counts;  // what an ascii line's numbers are in (declared by the user)
 };
+
+// The three numbers of one `ascii` line (no line end), in x, y, z order, as the ascii decoder
+// reads them before its unit conversion and overflow check (FORMAT.md's grammar), or nullopt for
+// a line it counts in bad_lines: also one longer than kMaxLineBytes or holding a byte outside
+// printable ASCII and tab. `magcal fit` reads labelled lines of a file with it.
+std::optional<std::array<double, 3>> parse_ascii_line(std::string_view line);
 
 // The unit of the samples a decoder made with `options` hands on, once `detected` is the format
 // it decodes (for `automatic`, before detection: options.units).
