@@ -550,7 +550,11 @@ std::optional<std::string_view> record_tag(std::string_view line) {
 // y=-5 z=300", "(12, -5, 300)"), none of which a field of numbers holds. Other lines are read by
 // columns as before, so no file that was read reads otherwise.
 bool may_be_labelled(std::string_view line) {
-  if (const auto tag = record_tag(line)) return *tag != "Raw";
+  if (const auto tag = record_tag(line)) {
+    if (*tag == "Raw") return false;
+    return std::none_of(kMotionCalOtherRecords.begin(), kMotionCalOtherRecords.end(),
+                        [line](std::string_view record) { return line.starts_with(record); });
+  }
   return line.find_first_of("=()[]|") != std::string_view::npos;
 }
 

@@ -343,7 +343,7 @@ class MotionCalDecoder final : public TextDecoder {
   LineResult parse_line(std::string_view line, double xyz[3]) const override {
     constexpr std::string_view kRaw = "Raw:";
     if (line.substr(0, kRaw.size()) != kRaw) {
-      for (std::string_view other : {"Uni:", "Cal1:", "Cal2:"}) {
+      for (std::string_view other : kMotionCalOtherRecords) {
         if (line.substr(0, other.size()) == other) return LineResult::ignored;
       }
       return LineResult::bad;
