@@ -748,6 +748,72 @@ TEST(SampleFile, AUnitSuffixIsReadInAnyCaseAfterAnyMagnetometerColumnName) {
   }
 }
 
+// What a sketch prints and `cat /dev/ttyUSB0 > cap.txt` saves: read as magcald's ascii decoder
+// reads it (protocol/FORMAT.md), the values as written.
+TEST(SampleFile, ReadsLinesWithAxisLabelsAsTheAsciiDecoderDoes) {
+  const std::vector<ReadCase> cases = {
+      {"X: Y: Z: with a unit word", "X: 12  Y: -5  Z: 300  uT\n", {}, {{12, -5, 300}}},
+      {"x= y= z=", "x=12 y=-5 z=300\nx=1 y=2 z=3\n", {}, {{12, -5, 300}, {1, 2, 3}}},
+      {"a line label", "Mag: -163, 64, 1\n", {}, {{-163, 64, 1}}},
+      {"glued labels, CRLF", "X:12 Y:-5 Z:300\r\nX:1 Y:2 Z:3\r\n", {}, {{12, -5, 300}, {1, 2, 3}}},
+      {"labels out of order", "z=300 x=12 y=-5\n", {}, {{12, -5, 300}}},
+      {"prefixed labels",
+       "mx=1 my=2 mz=3\nmagX: 4, magY: 5, magZ: 6\n",
+       {},
+       {{1, 2, 3}, {4, 5, 6}}},
+      {"brackets", "(12, -5, 300)\n[1|2|3]\n", {}, {{12, -5, 300}, {1, 2, 3}}},
+      {"';' between labelled items", "X: 1; Y: 2; Z: 3\n", {}, {{1, 2, 3}}},
+      {"timestamps", "12:01:02.345 -> X: 1 Y: 2 Z: 3\n", {}, {{1, 2, 3}}},
+      {"a sketch's banner and details before them",
+       "HMC5883 Magnetometer Test\nSensor: HMC5883\nResolution: 0.20 uT\n"
+       "X: -2.45  Y: 21.82  Z: -38.47  uT\n",
+       {},
+       {{-2.45, 21.82, -38.47}}},
+  };
+  for (const ReadCase& c : cases) {
+    const SampleFile file = read(c.text, c.columns);
+    EXPECT_EQ(file.samples, c.expected) << c.legend;
+    EXPECT_EQ(file.labelled_samples, c.expected.size()) << c.legend;
+    EXPECT_EQ(file.unit, Unit::unknown) << c.legend;  // "uT" is ignored, as by the decoder
+  }
+  EXPECT_EQ(read(cases.back().text).ignored_lines, 2U);
+  EXPECT_TRUE(read(cases.back().text).header.has_value());
+  // A header naming x_uT before labelled lines names none of their columns, so no unit.
+  EXPECT_EQ(read("x_uT,y_uT,z_uT\nX: 1 Y: 2 Z: 3\n").unit, Unit::unknown);
+  EXPECT_EQ(read("x_uT,y_uT,z_uT\n1,2,3\n").unit, Unit::microtesla);
+  // A tagged line the grammar refuses is read past as before; so is MotionCal's Uni:.
+  const SampleFile refused =
+      read("Heading: 96.41\nX: 1 Y: 2\nUni:1,2,3\nCal1:1,2,3\nCal2:1,2,3\n1 2 3\n");
+  EXPECT_EQ(refused.ignored_lines, 5U);
+  EXPECT_EQ(refused.labelled_samples, 0U);
+  EXPECT_EQ(refused.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}}));
+}
+
+// Columns chosen for data lines say nothing of labelled ones: a file of both is refused, and so
+// is --columns with labelled lines, both even with skip_bad.
+TEST(SampleFile, LabelledLinesMixedWithDataLinesOrWithColumnsAreRefused) {
+  for (const bool skip_bad : {false, true}) {
+    for (const std::string text : {"1 2 3\nX: 4 Y: 5 Z: 6\n", "X: 4 Y: 5 Z: 6\n1,2,3\n"}) {
+      SCOPED_TRACE(text);
+      try {
+        read(text, {}, skip_bad);
+        FAIL() << "read a mixed file";
+      } catch (const SampleFileError& error) {
+        EXPECT_NE(std::string(error.what()).find("mixes 1 lines with axis labels"),
+                  std::string::npos)
+            << error.what();
+      }
+    }
+    try {
+      read("X: 4 Y: 5 Z: 6\n", {"1", "2", "3"}, skip_bad);
+      FAIL() << "read labelled lines by --columns";
+    } catch (const SampleFileError& error) {
+      EXPECT_EQ(error.line(), 1U);
+      EXPECT_NE(std::string(error.what()).find("--columns"), std::string::npos) << error.what();
+    }
+  }
+}
+
 // Raw: lines are 0.1 uT, plain lines of no known unit: one fit cannot take both.
 TEST(SampleFile, AFileMixingMotionCalRawAndPlainLinesIsRefused) {
   try {

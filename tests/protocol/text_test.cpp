@@ -1,7 +1,10 @@
 // The `ascii` and `motioncal` decoders: golden lines, line ends, units, chunking.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <optional>
+#include <string>
+#include <vector>
 
 #include "decode_helpers.hpp"
 #include "magcal/motioncal_format.hpp"
@@ -23,8 +26,9 @@ struct LineCase {
   std::optional<std::array<double, 3>> sample;  // nullopt: a bad line
 };
 
-TEST(AsciiDecoder, GoldenLines) {
-  const std::vector<LineCase> cases = {
+// The golden lines of the ascii grammar: the decoder's and parse_ascii_line's one table.
+const std::vector<LineCase>& golden_lines() {
+  static const std::vector<LineCase> cases = {
       {"12,-5,300", {{12, -5, 300}}},
       {"12 -5 300", {{12, -5, 300}}},
       {"12, -5, 300", {{12, -5, 300}}},
@@ -65,7 +69,11 @@ TEST(AsciiDecoder, GoldenLines) {
       {"12,-5,300\x01", std::nullopt},
       {"12,-5,\xC2\xB5", std::nullopt},
   };
-  for (const LineCase& c : cases) {
+  return cases;
+}
+
+TEST(AsciiDecoder, GoldenLines) {
+  for (const LineCase& c : golden_lines()) {
     SCOPED_TRACE(c.line);
     const Decoded d = decode(text_options(Format::ascii), bytes_of(std::string(c.line) + "\n"));
     if (c.sample) {
@@ -81,6 +89,17 @@ TEST(AsciiDecoder, GoldenLines) {
       EXPECT_EQ(d.counters.bytes_discarded, std::string(c.line).size());
     }
   }
+}
+
+// `magcal fit` reads labelled lines with parse_ascii_line: it must take what the decoder takes.
+TEST(AsciiDecoder, ParseAsciiLineTakesTheLinesTheDecoderTakes) {
+  for (const LineCase& c : golden_lines()) {
+    SCOPED_TRACE(c.line);
+    EXPECT_EQ(parse_ascii_line(c.line), c.sample);
+  }
+  EXPECT_EQ(parse_ascii_line(std::string(kMaxLineBytes - 6, ' ') + "1 2 3"),
+            (std::array<double, 3>{1, 2, 3}));
+  EXPECT_EQ(parse_ascii_line(std::string(kMaxLineBytes - 4, ' ') + "1 2 3"), std::nullopt);
 }
 
 TEST(AsciiDecoder, LineEndsCrLfAndCrlfAreAllLines) {

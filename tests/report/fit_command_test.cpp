@@ -225,14 +225,100 @@ TEST_F(FitCommand, MotionCalRawLinesAreFittedInMicrotesla) {
   EXPECT_NE(gauss.err.find("MotionCal Raw: lines carry 0.1 uT"), std::string::npos) << gauss.err;
 }
 
-// Lines with axis labels are tagged records to the file reader: never called an empty file.
-TEST_F(FitCommand, AFileOfLabelledLinesIsNotCalledEmptyAndNamesMagcalDecode) {
-  const fs::path path = write_file("labelled.txt", "X: -163  Y: 64  Z: 1\nX: -168  Y: 64  Z: 6\n");
+// A file of tagged records without a sample (a sketch's details) is never called empty, and
+// the message says which labelled lines are read.
+TEST_F(FitCommand, AFileOfTaggedRecordsWithoutSamplesIsNotCalledEmptyAndNamesMagcalDecode) {
+  const fs::path path = write_file("details.txt", "Sensor: HMC5883\nResolution: 0.20 uT\n");
   const RunResult r = run({path.string()});
   EXPECT_EQ(r.exit_status, 2);
   EXPECT_EQ(r.err.find("empty"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("2 lines read past"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("magcal decode"), std::string::npos) << r.err;
+}
+
+// The Bazhin capture written as a sketch prints it, one labelled form per file: `fmt` with
+// %X %Y %Z for the numbers, `eol` the line end.
+std::string labelled_capture(const std::string& fmt, const std::string& eol = "\n") {
+  std::istringstream in(slurp(kBazhin));
+  std::string out;
+  std::string x, y, z;
+  while (in >> x >> y >> z) {
+    std::string line = fmt;
+    for (const auto& [key, value] : {std::pair{"%X", x}, {"%Y", y}, {"%Z", z}})
+      line.replace(line.find(key), 2, value);
+    out += line + eol;
+  }
+  return out;
+}
+
+// Every labelled form of protocol/FORMAT.md that the column reader used to read past or refuse:
+// `magcal fit FILE` fits it as `magcal decode FILE | magcal fit -` does, and as the plain file.
+TEST_F(FitCommand, ALabelledCaptureFitsAsMagcalDecodePipedIntoMagcalFit) {
+  const RunResult plain = run({kBazhin});
+  ASSERT_EQ(plain.exit_status, 0) << plain.err;
+  const json plain_calibration = json::parse(plain.out).at("calibration");
+  const std::vector<std::pair<std::string, std::string>> forms = {
+      {"X: %X  Y: %Y  Z: %Z", "\n"},
+      {"X: %X  Y: %Y  Z: %Z  uT", "\r\n"},  // Serial.println's CRLF, a unit word
+      {"x=%X y=%Y z=%Z", "\n"},
+      {"X:%X Y:%Y Z:%Z", "\n"},
+      {"Mag: %X, %Y, %Z", "\r\n"},
+      {"mag: %X, %Y, %Z", "\n"},
+      {"mx=%X my=%Y mz=%Z", "\n"},
+      {"z=%Z x=%X y=%Y", "\n"},
+      {"(%X, %Y, %Z)", "\n"},
+  };
+  for (const auto& [fmt, eol] : forms) {
+    SCOPED_TRACE(fmt);
+    const fs::path path = write_file("capture.txt", labelled_capture(fmt, eol));
+    const RunResult direct = run({path.string()});
+    ASSERT_EQ(direct.exit_status, 0) << direct.err;
+    const RunResult decoded = run_tool("decode", {path.string()});
+    ASSERT_EQ(decoded.exit_status, 0) << decoded.err;
+    const RunResult piped = run({"-"}, write_file("decoded.txt", decoded.out));
+    ASSERT_EQ(piped.exit_status, 0) << piped.err;
+    const json result = json::parse(direct.out);
+    EXPECT_EQ(result.at("calibration"), json::parse(piped.out).at("calibration"));
+    EXPECT_EQ(result.at("calibration"), plain_calibration);
+    EXPECT_EQ(result.at("samples").at("total"), 347);
+  }
+}
+
+// A labelled line's values are in counts or what --units says, as decode's are in counts or
+// what --input-units says: the fit's unit is decode's.
+TEST_F(FitCommand, ALabelledCapturesUnitIsTheOneGivenAsForMagcalDecode) {
+  const fs::path path = write_file("capture.txt", labelled_capture("X: %X  Y: %Y  Z: %Z  uT"));
+  const RunResult counts = run({path.string()});
+  ASSERT_EQ(counts.exit_status, 0) << counts.err;
+  EXPECT_EQ(json::parse(counts.out).at("units"), json::parse(run({kBazhin}).out).at("units"));
+  const RunResult direct = run({"--units", "uT", path.string()});
+  ASSERT_EQ(direct.exit_status, 0) << direct.err;
+  const RunResult decoded = run_tool("decode", {"--input-units", "uT", path.string()});
+  ASSERT_EQ(decoded.exit_status, 0) << decoded.err;
+  EXPECT_NE(decoded.err.find("\"units\": \"uT\""), std::string::npos) << decoded.err;
+  const RunResult piped = run({"--units", "uT", "-"}, write_file("decoded.txt", decoded.out));
+  ASSERT_EQ(piped.exit_status, 0) << piped.err;
+  const json result = json::parse(direct.out);
+  EXPECT_EQ(result.at("units"), "uT");
+  EXPECT_EQ(result.at("calibration"), json::parse(piped.out).at("calibration"));
+}
+
+// A sketch's banner before its lines is read past; data lines of another form among them are
+// refused with a message that says so.
+TEST_F(FitCommand, ALabelledCaptureWithABannerFitsAndOneMixedWithDataLinesIsRefused) {
+  const std::string capture = labelled_capture("X: %X  Y: %Y  Z: %Z  uT");
+  const RunResult banner =
+      run({write_file("banner.txt", "HMC5883 Magnetometer Test\nSensor: HMC5883\n" + capture)
+               .string()});
+  ASSERT_EQ(banner.exit_status, 0) << banner.err;
+  EXPECT_EQ(json::parse(banner.out).at("calibration"),
+            json::parse(run({kBazhin}).out).at("calibration"));
+  const RunResult mixed =
+      run({write_file("mixed.txt", "mx,my,mz\n-163,64,1\n" + capture).string()});
+  EXPECT_EQ(mixed.exit_status, 2);
+  EXPECT_NE(mixed.err.find("mixes 347 lines with axis labels (from line 3) with 1 data lines"),
+            std::string::npos)
+      << mixed.err;
 }
 
 // The acc_mag capture with its header's names written with blanks fits the magnetometer.
