@@ -33,7 +33,8 @@ struct SampleFile {
   std::size_t sample_count = 0;          // samples read: samples.size(), or a scan's count
   std::size_t skipped_lines = 0;
   // Lines before the header with fewer than three numbers (a logger's "Fs,50.00"), and tagged
-  // serial-monitor records other than "Raw:" (MotionCal's "Uni:", "Cal1:"): read past, counted.
+  // serial-monitor records other than "Raw:" that are no labelled sample (MotionCal's "Uni:",
+  // "Cal1:", a sketch's "Sensor: HMC5883"): read past, counted.
   std::size_t ignored_lines = 0;
   // For a person, e.g. the fitted columns are named like an accelerometer's.
   std::vector<std::string> warnings;
