@@ -275,6 +275,40 @@ TEST(AckParser, RandomBytesYieldNoAck) {
   EXPECT_EQ(parser.counters().bytes_in, noise.size());
 }
 
+std::vector<CommandFrame> parse_commands(const Bytes& bytes, bool bytewise) {
+  CommandParser parser;
+  std::vector<CommandFrame> out;
+  if (bytewise) {
+    for (std::uint8_t b : bytes) parser.feed(&b, 1, out);
+  } else {
+    parser.feed(bytes.data(), bytes.size(), out);
+  }
+  return out;
+}
+
+// A false command header (every length it may claim) holds the start of an identify, up to all
+// of it, before its CRC fails; it is handed out as a bad-CRC frame and rescanned past its first
+// byte. Both commands behind it come out: none of the bytes held behind a found frame is lost.
+TEST(CommandParser, CommandsHeldBehindAFalseHeaderAllComeOut) {
+  for (std::uint8_t length = 3; length <= 3 + MAGCAL_CMD_MAX_ARGS; ++length) {
+    const Bytes stream = concat({{0xA5, 0x5C, 0x01, length}, kIdentify, kSetRate160});
+    for (const bool bytewise : {false, true}) {
+      SCOPED_TRACE(::testing::Message()
+                   << "length " << unsigned{length} << " bytewise " << bytewise);
+      const auto frames = parse_commands(stream, bytewise);
+      ASSERT_EQ(frames.size(), 3u);
+      EXPECT_FALSE(frames[0].crc_ok);
+      EXPECT_TRUE(frames[1].crc_ok);
+      EXPECT_EQ(frames[1].command, MAGCAL_CMD_IDENTIFY);
+      EXPECT_EQ(frames[1].sequence, 1u);
+      EXPECT_TRUE(frames[2].crc_ok);
+      EXPECT_EQ(frames[2].command, MAGCAL_CMD_SET_RATE);
+      ASSERT_EQ(frames[2].arg_count, 1u);
+      EXPECT_EQ(frames[2].args[0], 160u);
+    }
+  }
+}
+
 // The datasheet's limits at gain 5 (243..575), scaled by the gain's sensitivity elsewhere.
 TEST(SelfTestLimits, AreTheDatasheetsAtGainFiveAndScaleWithGain) {
   std::int16_t low = 0, high = 0;
