@@ -23,31 +23,34 @@ CommandParser::Check CommandParser::check() const {
   return magcal_crc16_ccitt_false(held_ + 2, 2u + length) == sent ? kFrame : kBadCrc;
 }
 
-void CommandParser::drop_first() {
-  for (uint8_t i = 1; i < size_; ++i) held_[i - 1] = held_[i];
-  --size_;
+void CommandParser::drop(uint8_t count) {
+  for (uint8_t i = count; i < size_; ++i) held_[i - count] = held_[i];
+  size_ = static_cast<uint8_t>(size_ - count);
 }
 
-bool CommandParser::feed(uint8_t byte, CommandFrame& out) {
-  if (size_ == 0 && byte != MAGCAL_FRAME_SYNC0) return false;
+void CommandParser::push(uint8_t byte) {
+  if (size_ == 0 && byte != MAGCAL_FRAME_SYNC0) return;  // nothing held: wait for a sync byte
+  if (size_ == sizeof held_) drop(1);  // next() was not called: never write past the buffer
   held_[size_++] = byte;
+}
+
+bool CommandParser::next(CommandFrame& out) {
   while (size_ > 0) {
     const Check c = check();
     if (c == kIncomplete) return false;
-    if (c == kFrame || c == kBadCrc) {
-      out.sequence = static_cast<uint16_t>((held_[4] << 8) | held_[5]);
-      out.command = held_[6];
-      out.arg_count = static_cast<uint8_t>(held_[3] - kMinLength);
-      for (uint8_t i = 0; i < out.arg_count; ++i) out.args[i] = held_[7 + i];
-      out.crc_ok = c == kFrame;
-      if (c == kFrame) {
-        size_ = 0;
-      } else {
-        drop_first();  // rescan what follows the bad frame's first byte
-      }
-      return true;
+    if (c == kReject) {
+      drop(1);
+      continue;
     }
-    drop_first();
+    out.sequence = static_cast<uint16_t>((held_[4] << 8) | held_[5]);
+    out.command = held_[6];
+    out.arg_count = static_cast<uint8_t>(held_[3] - kMinLength);
+    for (uint8_t i = 0; i < out.arg_count; ++i) out.args[i] = held_[7 + i];
+    out.crc_ok = c == kFrame;
+    // A good frame takes its bytes; a bad one only its first, as its length is not to be
+    // trusted. Either way what is held behind is judged again by the next call.
+    drop(c == kFrame ? static_cast<uint8_t>(4 + held_[3] + 2) : 1);
+    return true;
   }
   return false;
 }

@@ -259,8 +259,9 @@ void handle(const bridge::CommandFrame& command) {
 void read_commands() {
   // A bounded number of bytes per loop, so a flood from the host cannot starve the sensor.
   for (uint8_t n = 0; n < MAGCAL_COMMAND_MAX_SIZE && Serial.available() > 0; ++n) {
+    g_parser.push(static_cast<uint8_t>(Serial.read()));
     bridge::CommandFrame command;
-    if (g_parser.feed(static_cast<uint8_t>(Serial.read()), command)) handle(command);
+    while (g_parser.next(command)) handle(command);
   }
 }
 
