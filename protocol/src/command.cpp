@@ -173,8 +173,13 @@ void CommandParser::feed(const std::uint8_t* data, std::size_t size,
         frame.crc_ok = magcal_crc16_ccitt_false(h + 2, 2 + length) == sent;
         out.push_back(frame);
         if (frame.crc_ok) {
-          held_size_ = 0;
-          break;
+          // Found after a rejection, a frame may have bytes held behind it: they are judged
+          // again (with version-1 sizes there are none, as a false header holds at most one
+          // shortest command; the rescan does not count on that).
+          const std::size_t frame_size = 4 + length + 2;
+          std::memmove(held_.data(), held_.data() + frame_size, held_size_ - frame_size);
+          held_size_ -= frame_size;
+          continue;
         }
       }  // rejected, or a bad-CRC frame handed out: rescan past its first byte
       std::memmove(held_.data(), held_.data() + 1, held_size_ - 1);

@@ -106,6 +106,7 @@ struct CommandFrame {
 
 // Finds command frames in what the host sends, with the same resync policy as AckParser; a
 // frame whose CRC fails is handed out once with crc_ok false, then rescanned past its first byte.
+// A frame found takes only its own bytes: what is held behind it is judged again.
 class CommandParser {
  public:
   void feed(const std::uint8_t* data, std::size_t size, std::vector<CommandFrame>& out);
