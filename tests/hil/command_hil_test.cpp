@@ -225,6 +225,38 @@ TEST(Commands, NonsenseIsNakedAndTheStreamGoesOn) {
   }
 }
 
+// A false header claiming four argument bytes holds a whole identify before its CRC fails: it is
+// NAKed BAD_CRC (with the sequence it claimed, the identify's first bytes), and the identify is
+// answered with no byte after it; a second identify whose first byte was held behind the first
+// is answered too.
+TEST(Commands, CommandsBehindAFalseHeaderAreAnsweredWithoutWaitingForMoreBytes) {
+  Streaming s(false);
+  const std::vector<std::uint8_t> false_header = {0xA5, 0x5C, 0x01, 0x07};
+  auto stream = false_header;
+  const auto first = protocol::encode_command(910, Command::identify);
+  stream.insert(stream.end(), first.begin(), first.end());
+  s.bench.send_raw(stream);
+  const auto nak = s.bench.await_ack(0xA55C);
+  ASSERT_TRUE(nak.has_value());
+  EXPECT_EQ(nak->status, AckStatus::bad_crc);
+  const auto alone = s.bench.await_ack(910);
+  ASSERT_TRUE(alone.has_value());
+  EXPECT_TRUE(alone->ok());
+
+  stream = false_header;
+  for (const std::uint16_t sequence : std::initializer_list<std::uint16_t>{911, 912}) {
+    const auto identify = protocol::encode_command(sequence, Command::identify);
+    stream.insert(stream.end(), identify.begin(), identify.end());
+  }
+  s.bench.send_raw(stream);
+  for (const std::uint16_t sequence : std::initializer_list<std::uint16_t>{911, 912}) {
+    const auto ack = s.bench.await_ack(sequence);
+    ASSERT_TRUE(ack.has_value()) << sequence;
+    EXPECT_TRUE(ack->ok()) << sequence;
+  }
+  s.expect_clean_stream();
+}
+
 // A gain change mid-stream: the frames after it carry the new gain code and counts made at
 // it; the HMC5883L's first measurement after the write (still at the old gain) is not sent.
 TEST(Commands, ARangeChangeTagsEveryFrameWithTheGainItWasMadeAt) {
