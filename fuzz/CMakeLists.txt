@@ -1,5 +1,6 @@
-# One fuzz target per decoder (fuzz_decoder.cpp with MAGCAL_FUZZ_FORMAT set) and one for the
-# ack parser (fuzz_ack.cpp, name `ack`); seed corpus in fuzz/corpus/<name>/.
+# One fuzz target per decoder (fuzz_decoder.cpp with MAGCAL_FUZZ_FORMAT set), one for the ack
+# parser (fuzz_ack.cpp, name `ack`) and one for the command parsers, the host's and the bridge
+# firmware's (fuzz_command.cpp, name `command`); seed corpus in fuzz/corpus/<name>/.
 #  - MAGCAL_FUZZ=ON (clang): libFuzzer programs ${CMAKE_BINARY_DIR}/fuzz/fuzz_<name>, built with
 #    -fsanitize=fuzzer,address,undefined over their own instrumented copy of the decoders.
 #    Run: build/fuzz/fuzz/fuzz_<name> -max_total_time=45 WORKDIR fuzz/corpus/<name>
@@ -8,6 +9,8 @@
 #    fuzz.replay.<name>.
 set(MAGCAL_FUZZ_NAMES binary ascii motioncal automatic)
 file(GLOB MAGCAL_PROTOCOL_SOURCES "${CMAKE_CURRENT_SOURCE_DIR}/../protocol/src/*.cpp")
+# The bridge's command parser, built for the host beside the protocol's own.
+set(MAGCAL_FIRMWARE_PARSER_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../firmware/hmc5883-bridge")
 
 if(MAGCAL_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
@@ -32,6 +35,12 @@ if(MAGCAL_FUZZ)
   target_link_options(fuzz_ack PRIVATE -fsanitize=fuzzer ${_fuzz_sanitizers})
   target_link_libraries(fuzz_ack PRIVATE magcal_protocol_fuzz magcal_warnings)
   set_target_properties(fuzz_ack PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
+  add_executable(fuzz_command fuzz_command.cpp ${MAGCAL_FIRMWARE_PARSER_DIR}/command_parser.cpp)
+  target_include_directories(fuzz_command PRIVATE ${MAGCAL_FIRMWARE_PARSER_DIR})
+  target_compile_options(fuzz_command PRIVATE -fsanitize=fuzzer ${_fuzz_sanitizers})
+  target_link_options(fuzz_command PRIVATE -fsanitize=fuzzer ${_fuzz_sanitizers})
+  target_link_libraries(fuzz_command PRIVATE magcal_protocol_fuzz magcal_warnings)
+  set_target_properties(fuzz_command PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
 endif()
 
 if(MAGCAL_BUILD_TESTS)
@@ -50,4 +59,12 @@ if(MAGCAL_BUILD_TESTS)
   target_link_libraries(fuzz_ack_replay PRIVATE magcal_protocol magcal_warnings)
   set_target_properties(fuzz_ack_replay PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz/replay)
   add_test(NAME fuzz.replay.ack COMMAND fuzz_ack_replay ${CMAKE_CURRENT_SOURCE_DIR}/corpus/ack)
+  add_executable(fuzz_command_replay fuzz_command.cpp replay_main.cpp
+    ${MAGCAL_FIRMWARE_PARSER_DIR}/command_parser.cpp)
+  target_include_directories(fuzz_command_replay PRIVATE ${MAGCAL_FIRMWARE_PARSER_DIR})
+  target_link_libraries(fuzz_command_replay PRIVATE magcal_protocol magcal_warnings)
+  set_target_properties(fuzz_command_replay PROPERTIES
+    RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz/replay)
+  add_test(NAME fuzz.replay.command
+           COMMAND fuzz_command_replay ${CMAKE_CURRENT_SOURCE_DIR}/corpus/command)
 endif()

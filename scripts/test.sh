@@ -127,7 +127,8 @@ fi
 
 if has fuzz; then
   stage "fuzz: each target for ${MAGCAL_FUZZ_SECONDS:-30} s"
-  CC=clang CXX=clang++ targets="fuzz_binary fuzz_ascii fuzz_motioncal fuzz_automatic fuzz_ack" \
+  CC=clang CXX=clang++ \
+    targets="fuzz_binary fuzz_ascii fuzz_motioncal fuzz_automatic fuzz_ack fuzz_command" \
     build build/fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_FUZZ=ON -DMAGCAL_BUILD_TESTS=OFF \
     -DMAGCAL_BUILD_BENCH=OFF
   for target in build/fuzz/fuzz/fuzz_*; do
