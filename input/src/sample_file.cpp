@@ -650,7 +650,7 @@ class SampleFileReader {
     // Before the ';' test: "X: 1; Y: 2; Z: 3" is a labelled line, not a spreadsheet's.
     if (may_be_labelled(trimmed)) {
       if (const auto xyz = protocol::parse_ascii_line(trimmed)) {
-        take_labelled(*xyz, line_number);
+        take_labelled(*xyz, record_tag(trimmed).value_or(""), line_number);
         return;
       }
     }
@@ -812,7 +812,8 @@ class SampleFileReader {
  private:
   // A labelled line's x, y, z: no columns to choose, and its values as magcald's ascii decoder
   // hands them on in counts or --input-units (its unit words are ignored, as there).
-  void take_labelled(const std::array<double, 3>& xyz, std::size_t line_number) {
+  void take_labelled(const std::array<double, 3>& xyz, std::string_view tag,
+                     std::size_t line_number) {
     // The columns would be ignored: an error even with skip_bad, as an unknown column is.
     if (!options_.columns.empty()) {
       throw SampleFileError(line_number,
@@ -820,8 +821,23 @@ class SampleFileReader {
                                 " names its axes with labels, as every line of its form does: "
                                 "--columns chooses fields of unlabelled lines; leave it out");
     }
+    // A sketch printing "Acc: 1, 2, 3" and "Mag: 4, 5, 6" sends two sensors' samples, which
+    // one fit must not take as one sensor's (an error even with skip_bad: no line is bad).
+    if (first_labelled_line_ != 0 && tag != first_labelled_tag_) {
+      const auto named = [](std::string_view t) {
+        return t.empty() ? std::string("no tag") : "the tag '" + std::string(t) + ":'";
+      };
+      throw SampleFileError(
+          line_number, "line " + std::to_string(line_number) + " has " + named(tag) + " and line " +
+                           std::to_string(first_labelled_line_) + " " + named(first_labelled_tag_) +
+                           ": labelled lines of two records are likely two "
+                           "sensors; keep one record's lines (grep)");
+    }
     state_ = ReaderState::expecting_data;
-    if (first_labelled_line_ == 0) first_labelled_line_ = line_number;
+    if (first_labelled_line_ == 0) {
+      first_labelled_line_ = line_number;
+      first_labelled_tag_ = tag;
+    }
     ++file_.labelled_samples;
     keep(Eigen::Vector3d(xyz[0], xyz[1], xyz[2]));
   }
@@ -1169,6 +1185,7 @@ class SampleFileReader {
   std::size_t field_count_ = 0;          // fields of the first data line; 0 before it
   std::size_t first_data_line_ = 0;      // its line number
   std::size_t first_labelled_line_ = 0;  // the first labelled sample's line number, or 0
+  std::string first_labelled_tag_;       // its record tag ("Mag", "X"), empty for none
   bool semicolon_separated_ = false;     // fields separated by ';', commas decimal commas
   std::string semicolon_line_;           // the current line of such a file, as read
 };

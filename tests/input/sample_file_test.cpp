@@ -814,6 +814,23 @@ TEST(SampleFile, LabelledLinesMixedWithDataLinesOrWithColumnsAreRefused) {
   }
 }
 
+// A sketch that prints two sensors as two tagged records sends two sensors' samples: one fit of
+// them all would be of neither, so the file is refused, naming both tags.
+TEST(SampleFile, LabelledLinesOfTwoRecordsAreRefusedAsTwoSensors) {
+  for (const bool skip_bad : {false, true}) {
+    try {
+      read("Mag: 1, 2, 3\nAcc: 0.1, 0.2, 9.8\nMag: 4, 5, 6\n", {}, skip_bad);
+      FAIL() << "read two records as one sensor";
+    } catch (const SampleFileError& error) {
+      EXPECT_EQ(error.line(), 2U);
+      EXPECT_NE(std::string(error.what()).find("the tag 'Acc:' and line 1 the tag 'Mag:'"),
+                std::string::npos)
+          << error.what();
+    }
+  }
+  EXPECT_EQ(read("Mag: 1, 2, 3\nMag: 4, 5, 6\n").samples.size(), 2U);
+}
+
 // Raw: lines are 0.1 uT, plain lines of no known unit: one fit cannot take both.
 TEST(SampleFile, AFileMixingMotionCalRawAndPlainLinesIsRefused) {
   try {
