@@ -15,6 +15,7 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <span>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -23,6 +24,7 @@
 
 #include "connection_server.hpp"
 #include "magcal/web/prometheus.hpp"
+#include "magcal/web/routes.hpp"
 #include "magcal/web/service.hpp"
 #include "static_assets.hpp"
 
@@ -199,6 +201,56 @@ enum class RouteId {
   selftest,
 };
 
+// The query parameters of the result routes: the export's format and its frame options.
+constexpr std::string_view kExportParams[] = {"format", "driver", "external", "orient"};
+constexpr std::string_view kSamplesParams[] = {"from"};
+constexpr std::string_view kResultsParams[] = {"since"};
+
+// Every route: its method, its path as web/API.md writes it ("{id}" a session id, "<file>" a
+// page file) and the query parameters it takes; any other is refused (400), so a misspelt
+// `?fromat=px4` is never answered with the JSON a user would paste into an autopilot. The page
+// and its files take any: the page reads its own address (`?max_points=`).
+struct RouteRow {
+  RouteId id;
+  std::string_view method;
+  std::string_view path;
+  std::span<const std::string_view> params;
+  bool any_params = false;
+};
+constexpr RouteRow kRoutes[] = {
+    {RouteId::start, "POST", "/start", {}},
+    {RouteId::stop, "POST", "/stop", {}},
+    {RouteId::fit, "POST", "/fit", {}},
+    {RouteId::verify, "POST", "/verify", {}},
+    {RouteId::result, "GET", "/result", kExportParams},
+    {RouteId::status, "GET", "/status", {}},
+    {RouteId::samples, "GET", "/samples", kSamplesParams},
+    {RouteId::sessions, "GET", "/sessions", {}},
+    {RouteId::session, "GET", "/sessions/{id}", {}},
+    {RouteId::session_result, "GET", "/sessions/{id}/result", kExportParams},
+    {RouteId::results, "GET", "/results", kResultsParams},
+    {RouteId::device, "GET", "/device", {}},
+    {RouteId::device_config, "POST", "/device/config", {}},
+    {RouteId::selftest, "POST", "/selftest", {}},
+    {RouteId::health, "GET", "/health", {}},
+    {RouteId::metrics, "GET", "/metrics", {}},
+    {RouteId::events, "GET", "/events", {}},
+    {RouteId::page, "GET", "/", {}, true},
+    {RouteId::page, "GET", "/index.html", {}, true},
+    {RouteId::asset, "GET", "/static/<file>", {}, true},
+};
+
+const RouteRow& route_row(RouteId id) {
+  for (const RouteRow& row : kRoutes)
+    if (row.id == id) return row;
+  throw std::logic_error("a route without a row in kRoutes");
+}
+
+// A path of kRoutes with no placeholder is matched as it is.
+bool is_exact_path(std::string_view path) {
+  return path.find_first_of("{<") == std::string_view::npos;
+}
+
 struct Route {
   RouteId id = RouteId::none;
   std::string argument;  // session id or asset name
@@ -212,27 +264,8 @@ bool valid_session_id(std::string_view id) {
 }
 
 Route resolve(const std::string& path) {
-  static const std::array<std::pair<std::string_view, RouteId>, 17> exact = {{
-      {"/start", RouteId::start},
-      {"/stop", RouteId::stop},
-      {"/fit", RouteId::fit},
-      {"/verify", RouteId::verify},
-      {"/result", RouteId::result},
-      {"/status", RouteId::status},
-      {"/samples", RouteId::samples},
-      {"/sessions", RouteId::sessions},
-      {"/results", RouteId::results},
-      {"/health", RouteId::health},
-      {"/metrics", RouteId::metrics},
-      {"/events", RouteId::events},
-      {"/", RouteId::page},
-      {"/index.html", RouteId::page},
-      {"/device", RouteId::device},
-      {"/device/config", RouteId::device_config},
-      {"/selftest", RouteId::selftest},
-  }};
-  for (const auto& [name, id] : exact) {
-    if (path == name) return {id, {}};
+  for (const RouteRow& row : kRoutes) {
+    if (is_exact_path(row.path) && path == row.path) return {row.id, {}};
   }
   constexpr std::string_view sessions = "/sessions/";
   constexpr std::string_view result = "/result";
@@ -255,9 +288,29 @@ Route resolve(const std::string& path) {
   return {};
 }
 
-bool is_post_route(RouteId id) {
-  return id == RouteId::start || id == RouteId::stop || id == RouteId::fit ||
-         id == RouteId::verify || id == RouteId::device_config || id == RouteId::selftest;
+// Why the request's query parameters are not the route's, or empty when they are.
+std::string unknown_params(const RouteRow& row, const Request& req) {
+  if (row.any_params) return {};
+  for (const auto& [name, value] : req.params) {
+    if (std::find(row.params.begin(), row.params.end(), name) != row.params.end()) continue;
+    std::string taken;
+    for (std::string_view param : row.params)
+      taken += (taken.empty() ? "" : ", ") + std::string(param);
+    const std::string route = std::string(row.method) + " " + std::string(row.path);
+    return "unknown query parameter '" + printable(name) + "': " + route +
+           (taken.empty() ? " takes none" : " takes " + taken);
+  }
+  return {};
+}
+
+// The parameters a result route hands the export (all of kExportParams but the format).
+Service::ExportParams export_params_of(const Request& req) {
+  Service::ExportParams params;
+  for (std::string_view name : kExportParams) {
+    const std::string key(name);
+    if (key != "format" && req.has_param(key)) params[key] = req.get_param_value(key);
+  }
+  return params;
 }
 
 const detail::StaticAsset* find_asset(std::string_view name) {
@@ -687,11 +740,16 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
     set_error(res, 404, "NOT_FOUND", "no such path: " + req.path);
     return HandlerResponse::Handled;
   }
-  const char* allowed = is_post_route(found.id) ? "POST" : "GET";
+  const RouteRow& row = route_row(found.id);
+  const std::string allowed(row.method);
   if (req.method != allowed) {
     set_error(res, 405, "METHOD_NOT_ALLOWED",
               req.method + " is not allowed on " + req.path + "; use " + allowed);
     res.set_header("Allow", allowed);
+    return HandlerResponse::Handled;
+  }
+  if (const std::string why = unknown_params(row, req); !why.empty()) {
+    set_error(res, 400, "BAD_REQUEST", why);
     return HandlerResponse::Handled;
   }
 
@@ -731,9 +789,7 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
   }
   std::optional<std::string> format;
   if (req.has_param("format")) format = req.get_param_value("format");
-  Service::ExportParams export_params;
-  for (const char* name : {"driver", "external", "orient"})
-    if (req.has_param(name)) export_params[name] = req.get_param_value(name);
+  const Service::ExportParams export_params = export_params_of(req);
   switch (id) {
     case RouteId::start:
       apply(service.start_session(body), res);
@@ -810,11 +866,8 @@ Reply HttpServer::Impl::bulk_reply(RouteId id, const Route& route, const Request
     }
     return service.samples(*from);
   }
-  Service::ExportParams export_params;
-  for (const char* name : {"driver", "external", "orient"})
-    if (req.has_param(name)) export_params[name] = req.get_param_value(name);
   return service.result_with(id == RouteId::session_result ? route.argument : std::string(),
-                             req.get_param_value("format"), export_params);
+                             req.get_param_value("format"), export_params_of(req));
 }
 
 namespace {
@@ -951,6 +1004,16 @@ std::string HttpServer::Impl::http_metrics() const {
   out.metric("http_bulk_replies", "gauge", "Downloads (/samples, exports) being made or written.",
              active_bulk.load());
   return out.str();
+}
+
+std::vector<RouteInfo> route_table() {
+  std::vector<RouteInfo> routes;
+  for (const RouteRow& row : kRoutes) {
+    RouteInfo info{std::string(row.method), std::string(row.path), {}, row.any_params};
+    for (std::string_view param : row.params) info.params.emplace_back(param);
+    routes.push_back(std::move(info));
+  }
+  return routes;
 }
 
 // ---------------------------------------------------------------- HttpServer
