@@ -327,16 +327,32 @@ Reply export_reply(const json& result, const std::optional<std::string>& format,
   report::ExportOptions options;
   for (const auto& [name, value] : params) {
     try {
-      report::set_export_option(options, name, value);  // other parameters are not ours
+      if (!report::set_export_option(options, name, value))
+        return error_reply(400, "BAD_REQUEST", "'" + name + "' is not an export option");
     } catch (const std::invalid_argument& error) {
       return error_reply(400, "BAD_REQUEST", error.what());
     }
   }
-  if (!format) return json_reply(200, result);
-  const auto export_format = report::parse_export_format(*format);
-  if (!export_format)
+  const auto export_format = format ? report::parse_export_format(*format) : std::nullopt;
+  if (format && !export_format)
     return error_reply(400, "BAD_FORMAT", "format must be one of " + report::export_format_names());
-  if (*export_format == report::ExportFormat::json) return json_reply(200, result);
+  // An option the reply would not use is refused, not dropped: `?driver=qmc5883l` without a
+  // format, or with format=c, would otherwise answer as if the driver had been taken.
+  // No format is the JSON, which takes none (value_or: GCC 12 warns of a deref here).
+  const bool takes_options =
+      report::export_takes_options(export_format.value_or(report::ExportFormat::json));
+  if (!params.empty() && !takes_options) {
+    std::string names;
+    for (const auto& [name, value] : params) names += (names.empty() ? "" : ", ") + name;
+    const std::string formats = report::export_formats_taking_options();
+    return error_reply(400, "BAD_REQUEST",
+                       names + (params.size() == 1 ? " is an option" : " are options") +
+                           " of the " + formats + " exports only; " +
+                           (format ? "format=" + *format + " takes none"
+                                   : "without format=, the reply is the result JSON"));
+  }
+  if (!export_format || *export_format == report::ExportFormat::json)
+    return json_reply(200, result);
   Reply reply;
   try {
     reply.text = report::render_export(result, *export_format, options);

@@ -635,6 +635,18 @@ std::string export_format_names(std::initializer_list<ExportFormat> except) {
   return spellings(kExportFormatNames, except);
 }
 
+bool export_takes_options(ExportFormat format) {
+  return format == ExportFormat::ardupilot || format == ExportFormat::px4;
+}
+
+std::string export_formats_taking_options() {
+  std::string names;
+  for (const EnumName<ExportFormat>& row : kExportFormatNames)
+    if (export_takes_options(row.value))
+      names += (names.empty() ? "" : ", ") + std::string(row.name);
+  return names;
+}
+
 namespace {
 
 // Every export refusal: its code and whether a new rotation can change it. The limits and

@@ -121,6 +121,40 @@ TEST(DaemonUnits, AutopilotExportsTakeTheirFrameFromTheQuery) {
   EXPECT_EQ(daemon->get("/result?format=ardupilot&external=maybe").status, 400);
 }
 
+// A parameter the reply would not use is a 400 saying why, never dropped: without it a misspelt
+// `?fromat=px4` or a `driver` beside format=c answered as if it had been taken.
+TEST(DaemonUnits, AQueryParameterTheReplyWouldNotUseIsRefused) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path());
+  collect_with_gain_change(*daemon, pty);
+  const auto fitted = daemon->post("/fit", R"({"model": "full"})");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  const std::string session = "/sessions/" + fitted.json()["session_id"].get<std::string>();
+  const struct {
+    std::string target, says;
+  } cases[] = {
+      {"/result?fromat=px4",
+       "unknown query parameter 'fromat': GET /result takes format, driver, external, orient"},
+      {"/result?formt=c", "unknown query parameter 'formt'"},
+      {"/samples?frm=5", "unknown query parameter 'frm': GET /samples takes from"},
+      {"/status?x=1", "GET /status takes none"},
+      {"/result?driver=qmc5883l",
+       "driver is an option of the ardupilot, px4 exports only; without format="},
+      {session + "/result?orient=2&external=true",
+       "external, orient are options of the ardupilot, px4 exports only"},
+      {"/result?format=c&driver=qmc5883l", "format=c takes none"},
+      {"/result?format=json&external=1", "format=json takes none"},
+  };
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.target);
+    const auto reply = daemon->get(c.target);
+    EXPECT_EQ(reply.status, 400) << reply.body;
+    EXPECT_NE(reply.body.find(c.says), std::string::npos) << reply.body;
+  }
+  EXPECT_EQ(daemon->get("/result?format=px4&driver=qmc5883l").status, 200);
+  EXPECT_EQ(daemon->get("/samples?from=5").status, 200);
+}
+
 TEST(DaemonUnits, CountsOnRequestAndThenNoAutopilotExport) {
   PtyPair pty;
   auto daemon = daemon_on(pty.slave_path(), {"--units", "counts"});

@@ -101,6 +101,12 @@ struct ExportOptions {
 };
 inline constexpr int kMaxOrientation = 37;
 
+// True when `format` is written in an autopilot's frame, so the export options (driver,
+// external, orient) mean something to it; json and c are in the datasheet's axes and take none.
+bool export_takes_options(ExportFormat format);
+// The formats export_takes_options() is true of, as printed: "ardupilot, px4".
+std::string export_formats_taking_options();
+
 // Sets the export option `name` ("driver", "external" or "orient") from its text, as magcald's
 // query parameters and `magcal fit`'s options give it ("external": true/false/1/0). Returns
 // false when `name` is not an export option; throws std::invalid_argument naming the value and
