@@ -51,14 +51,30 @@ std::vector<cli::Option<Target>> export_option_rows(std::string_view driver_defa
 }
 
 // The same options as magcald's query parameters ("&driver=..&external=..&orient=.."), to
-// append to a `?format=` query. The driver is left out when unset: the daemon then takes the
-// result's chip, as `magcal fit` does.
-inline std::string export_query(const report::ExportOptions& options) {
+// append to a `?format=` query: none for a format that takes none (magcald refuses them there).
+// The driver is left out when unset: the daemon then takes the result's chip, as `magcal fit`
+// does.
+inline std::string export_query(report::ExportFormat format, const report::ExportOptions& options) {
+  if (!report::export_takes_options(format)) return {};
   std::string query;
   if (options.driver) query += std::string("&driver=") + report::to_string(*options.driver);
   query += std::string("&external=") + (options.external ? "true" : "false");
   query += "&orient=" + std::to_string(options.orient);
   return query;
+}
+
+// Why options given on the command line mean nothing to `format` (the c export is in the
+// datasheet's axes), or empty; an option at its default is not told from one left out.
+inline std::string unused_export_options(report::ExportFormat format,
+                                         const report::ExportOptions& options) {
+  if (report::export_takes_options(format)) return {};
+  std::string given;
+  if (options.driver) given += "--driver";
+  if (options.external) given += std::string(given.empty() ? "" : ", ") + "--external";
+  if (options.orient != 0) given += std::string(given.empty() ? "" : ", ") + "--orient";
+  if (given.empty()) return {};
+  return given + " only apply to the " + report::export_formats_taking_options() +
+         " exports, not to " + report::to_string(format);
 }
 
 }  // namespace magcal::programs

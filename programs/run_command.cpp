@@ -174,6 +174,11 @@ RunOptions parse_arguments(int argc, char** argv) {
   if (o.daemon.empty()) throw cli::UsageError("--daemon URL is required");
   if (o.export_format.has_value() != o.output.has_value())
     throw cli::UsageError("--export and --output go together");
+  // Refused here, not after a whole rotation by the daemon's 400 for the export.
+  const auto format = o.export_format ? report::parse_export_format(*o.export_format)
+                                      : std::optional(report::ExportFormat::json);
+  if (const std::string why = unused_export_options(*format, o.export_options); !why.empty())
+    throw cli::UsageError(why);
   return o;
 }
 
@@ -378,9 +383,9 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
   attempt.reply = fit;
   if (options.export_format) {
     // This session's result, not the latest: another client may fit meanwhile.
-    const std::string path = "/sessions/" + fit.value("session_id", "") +
-                             "/result?format=" + *options.export_format +
-                             export_query(options.export_options);
+    const std::string path =
+        "/sessions/" + fit.value("session_id", "") + "/result?format=" + *options.export_format +
+        export_query(*report::parse_export_format(*options.export_format), options.export_options);
     const auto [code, text] = daemon.request("GET", path);
     if (code == 422) {  // the target refuses this calibration: as `magcal fit --format`, exit 1
       const json refusal = json::parse(text, nullptr, false);
