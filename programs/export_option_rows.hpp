@@ -4,6 +4,7 @@
 // `GET /result?format=` query parameters of the same names go through.
 #pragma once
 
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -64,17 +65,22 @@ inline std::string export_query(report::ExportFormat format, const report::Expor
 }
 
 // Why options given on the command line mean nothing to `format` (the c export is in the
-// datasheet's axes), or empty; an option at its default is not told from one left out.
-inline std::string unused_export_options(report::ExportFormat format,
+// datasheet's axes; nullopt: no export), or empty; an option at its default is not told from one
+// left out.
+inline std::string unused_export_options(std::optional<report::ExportFormat> format,
                                          const report::ExportOptions& options) {
-  if (report::export_takes_options(format)) return {};
-  std::string given;
-  if (options.driver) given += "--driver";
-  if (options.external) given += std::string(given.empty() ? "" : ", ") + "--external";
-  if (options.orient != 0) given += std::string(given.empty() ? "" : ", ") + "--orient";
+  if (format && report::export_takes_options(*format)) return {};
+  std::vector<std::string> given;
+  if (options.driver) given.emplace_back("--driver");
+  if (options.external) given.emplace_back("--external");
+  if (options.orient != 0) given.emplace_back("--orient");
   if (given.empty()) return {};
-  return given + " only apply to the " + report::export_formats_taking_options() +
-         " exports, not to " + report::to_string(format);
+  std::string names;
+  for (const std::string& name : given) names += (names.empty() ? "" : ", ") + name;
+  return names + (given.size() == 1 ? " applies" : " apply") + " only to the " +
+         report::export_formats_taking_options() + " exports, " +
+         (format ? std::string("not to ") + report::to_string(*format)
+                 : "and no --export is given");
 }
 
 }  // namespace magcal::programs

@@ -175,9 +175,9 @@ RunOptions parse_arguments(int argc, char** argv) {
   if (o.export_format.has_value() != o.output.has_value())
     throw cli::UsageError("--export and --output go together");
   // Refused here, not after a whole rotation by the daemon's 400 for the export.
-  const auto format = o.export_format ? report::parse_export_format(*o.export_format)
-                                      : std::optional(report::ExportFormat::json);
-  if (const std::string why = unused_export_options(*format, o.export_options); !why.empty())
+  const auto format =
+      o.export_format ? report::parse_export_format(*o.export_format) : std::nullopt;
+  if (const std::string why = unused_export_options(format, o.export_options); !why.empty())
     throw cli::UsageError(why);
   return o;
 }

@@ -863,6 +863,25 @@ TEST_F(Rig, MagcalRunWritesTheExportOnlyForAPassAndWithTheExportOptions) {
       dir_.path());
   EXPECT_EQ(bad.exit_code, 2);
   EXPECT_NE(bad.err.find("--orient '38'"), std::string::npos) << bad.err;
+
+  // The c export takes no frame options: refused before a rotation, not by the daemon's 400
+  // after one; without them the run's query is one the daemon takes (format=c alone).
+  const std::size_t sessions = daemon->get("/sessions").json()["sessions"].size();
+  const auto meaningless = run(
+      rig_run(*daemon, {"--export", "c", "--driver", "qmc5883l", "--output", exported.string()}),
+      dir_.path());
+  EXPECT_EQ(meaningless.exit_code, 2);
+  EXPECT_NE(meaningless.err.find("--driver applies only to the ardupilot, px4 exports, not to c"),
+            std::string::npos)
+      << meaningless.err;
+  EXPECT_EQ(daemon->get("/sessions").json()["sessions"].size(), sessions);
+  const fs::path header = dir_.path() / "unit.h";
+  const auto c_export =
+      run(rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "60", "--quiet", "--export",
+                            "c", "--output", header.string()}),
+          dir_.path());
+  ASSERT_EQ(c_export.exit_code, 0) << c_export.err;
+  EXPECT_NE(read_text(header).find("mag_b"), std::string::npos) << read_text(header);
 }
 
 // An export the target refuses (a result in counts for ArduPilot) is exit 1, as `magcal fit
