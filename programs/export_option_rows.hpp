@@ -4,6 +4,7 @@
 // `GET /result?format=` query parameters of the same names go through.
 #pragma once
 
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -51,14 +52,35 @@ std::vector<cli::Option<Target>> export_option_rows(std::string_view driver_defa
 }
 
 // The same options as magcald's query parameters ("&driver=..&external=..&orient=.."), to
-// append to a `?format=` query. The driver is left out when unset: the daemon then takes the
-// result's chip, as `magcal fit` does.
-inline std::string export_query(const report::ExportOptions& options) {
+// append to a `?format=` query: none for a format that takes none (magcald refuses them there).
+// The driver is left out when unset: the daemon then takes the result's chip, as `magcal fit`
+// does.
+inline std::string export_query(report::ExportFormat format, const report::ExportOptions& options) {
+  if (!report::export_takes_options(format)) return {};
   std::string query;
   if (options.driver) query += std::string("&driver=") + report::to_string(*options.driver);
   query += std::string("&external=") + (options.external ? "true" : "false");
   query += "&orient=" + std::to_string(options.orient);
   return query;
+}
+
+// Why options given on the command line mean nothing to `format` (the c export is in the
+// datasheet's axes; nullopt: no export), or empty; an option at its default is not told from one
+// left out.
+inline std::string unused_export_options(std::optional<report::ExportFormat> format,
+                                         const report::ExportOptions& options) {
+  if (format && report::export_takes_options(*format)) return {};
+  std::vector<std::string> given;
+  if (options.driver) given.emplace_back("--driver");
+  if (options.external) given.emplace_back("--external");
+  if (options.orient != 0) given.emplace_back("--orient");
+  if (given.empty()) return {};
+  std::string names;
+  for (const std::string& name : given) names += (names.empty() ? "" : ", ") + name;
+  return names + (given.size() == 1 ? " applies" : " apply") + " only to the " +
+         report::export_formats_taking_options() + " exports, " +
+         (format ? std::string("not to ") + report::to_string(*format)
+                 : "and no --export is given");
 }
 
 }  // namespace magcal::programs
