@@ -313,7 +313,9 @@ Reply DaemonService::verify(const json& body) {
   verification["session_id"] = snapshot->session_id;
   verification["calibration_source"] = {{"session_id", source_session}};
   add_session_identity(verification, snapshot->session_id);
-  if (!limits.empty()) {
+  // A field mismatch fails acceptance with no limits set too: a hook reading
+  // .acceptance.pass must not miss a unit mix-up.
+  if (!limits.empty() || verification.contains("field_mismatch")) {
     verification["acceptance"] = report::evaluate_acceptance(verification, limits);
     ++(verification["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
   }

@@ -148,6 +148,20 @@ std::optional<LoadedDocument> load_sequenced_document(const fs::path& directory,
   return LoadedDocument{stored[kind.key], seq, string_field(stored, kind.time_key)};
 }
 
+// The result_seq of the documents in a directory that is not loaded, kept taken as its id is:
+// given out again, a /results?since= poller would miss the new one and the hook's
+// on-result/<seq>.json would collide. Read only; a damaged file is left as it is.
+void raise_result_seq_of(const fs::path& directory, StateDir::Loaded& into) {
+  for (const SequencedDocument* kind : {&kFitDocument, &kVerificationDocument}) {
+    const auto text = storage::read_small_file(directory / kind->file);
+    if (!text) continue;
+    const json stored = json::parse(*text, nullptr, false);
+    if (const auto seq =
+            stored.is_object() ? optional_field<std::uint64_t>(stored, "result_seq") : std::nullopt)
+      into.result_seq = std::max(into.result_seq, *seq);
+  }
+}
+
 }  // namespace
 
 json sequenced_document_json(const SequencedDocument& kind, std::uint64_t result_seq,
@@ -197,6 +211,7 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
                  "); left in place");
     if (s.number < kCounterCeiling)
       into.next_session_number = std::max(into.next_session_number, s.number + 1);
+    raise_result_seq_of(directory, into);
     return;
   }
   const json saved = text ? json::parse(*text, nullptr, false) : json();

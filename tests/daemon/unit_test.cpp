@@ -425,6 +425,7 @@ TEST(StateDir, ASessionDirWithNeitherSessionJsonNorSamplesIsSkippedSayingSo) {
   EXPECT_EQ(loaded.sessions[0].session.id, "20260101-100000-1");
   EXPECT_EQ(loaded.sessions[0].session.sample_count, 1u);
   EXPECT_EQ(loaded.next_session_number, 4u);
+  EXPECT_EQ(loaded.result_seq, 4u);  // the skipped verification's seq is not given out again
   EXPECT_NE(log.find("skipping " + bare.string() +
                      " (no session.json and no samples.csv: the session never reached the disk, "
                      "it holds verification.json); left in place"),

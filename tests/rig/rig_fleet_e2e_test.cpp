@@ -338,12 +338,16 @@ TEST_F(Fleet, AVerifyOfACalibrationInAnotherUnitThanItsResultSaysIsAFieldMismatc
   stored["result"]["units"] = "gauss";
   write_text(file, stored.dump());
 
+  write_text(config(), "");  // no [acceptance]: the mix-up alone fails the verification
   auto d = daemon("sim:rate=500,seed=47");
   const std::string rotation = collect(*d, 2000);
   const auto mismatch = d->post("/verify", json{{"calibration", mislabelled}}.dump());
   ASSERT_EQ(mismatch.status, 200) << mismatch.body;
   const json m = mismatch.json();
   ASSERT_TRUE(m.contains("field_mismatch")) << m.dump(2);
+  ASSERT_TRUE(m.contains("acceptance")) << m.dump(2);
+  EXPECT_FALSE(m["acceptance"]["pass"]) << m.dump(2);
+  EXPECT_EQ(failing_checks(m["acceptance"]), std::vector<std::string>{"field_mismatch"});
   // ~0.48 G through a K of ~1/520 per count: a sphere of ~1e-3 of the target 1, centred on
   // -K b, whose distance from the origin (the hard iron over the field, ~0.9) alone would pass.
   EXPECT_LT(m["field_mismatch"]["radius_ratio"].get<double>(), 0.01) << m.dump(2);
@@ -352,7 +356,7 @@ TEST_F(Fleet, AVerifyOfACalibrationInAnotherUnitThanItsResultSaysIsAFieldMismatc
   EXPECT_NE(message.find("another unit"), std::string::npos) << message;
   EXPECT_NE(message.find("it is in gauss"), std::string::npos) << message;
   // The mix-up fails acceptance, with the reason named, by limits the rest of it passes (the
-  // config's cleared: the tiny sphere fails radius_min).
+  // sphere limits cleared: the tiny sphere would fail radius_min).
   const json lenient = {{"radius_std_max", 10},
                         {"center_max", nullptr},
                         {"radius_min", nullptr},
@@ -375,6 +379,7 @@ TEST_F(Fleet, AVerifyOfACalibrationInAnotherUnitThanItsResultSaysIsAFieldMismatc
   const auto clean = d->post("/verify", R"({"calibration": "latest"})");
   ASSERT_EQ(clean.status, 200) << clean.body;
   EXPECT_FALSE(clean.json().contains("field_mismatch")) << clean.body;
+  EXPECT_FALSE(clean.json().contains("acceptance")) << clean.body;  // no limits, nothing judged
   const auto passed =
       d->post("/verify", json{{"calibration", "latest"}, {"acceptance", lenient}}.dump());
   ASSERT_EQ(passed.status, 200) << passed.body;

@@ -281,7 +281,8 @@ TEST_F(HttpAbuseTest, SlowReaderCannotHoldAWorker) {
   std::atomic<std::size_t> received{0};
   std::thread status_client([&] {
     // Once the reply to the slow reader is under way, its worker is the one writing it.
-    wait_for([&] { return received > 0; }, 10'000ms);
+    ASSERT_TRUE(wait_for([&] { return received > 0; }, 10'000ms))
+        << "the reply to the slow reader never started";
     const auto asked = Clock::now();
     RawConnection conn(server.port());
     conn.send(request_text("GET", "/status"));

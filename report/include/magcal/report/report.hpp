@@ -57,11 +57,11 @@ nlohmann::json refusal_to_json(const fit::FitRefusal& refusal);
 // The daemon's own 422s of what a fit or a verification takes besides the samples (web/API.md).
 // One table (result_json.cpp) gives each its spelling and whether it follows from the samples.
 enum class InputRefusal {
-  bad_prior,             // BAD_PRIOR: the prior's stored result holds no usable calibration
-  prior_units,           // PRIOR_UNITS: the prior was fitted in another unit than this fit
-  units_mismatch,        // UNITS_MISMATCH: no factor relates the calibration's and samples' units
-  samples_out_of_range,  // SAMPLES_OUT_OF_RANGE: a sample would be infinite in the other unit
-  bad_calibration,       // BAD_CALIBRATION: the stored result to verify holds no calibration
+  bad_prior,             // the prior's stored result holds no usable calibration
+  prior_units,           // the prior was fitted in another unit than this fit
+  units_mismatch,        // no factor relates the calibration's and the samples' units
+  samples_out_of_range,  // a sample would be infinite in the other unit
+  bad_calibration,       // the stored result to verify holds no calibration
 };
 const char* to_string(InputRefusal refusal);
 
