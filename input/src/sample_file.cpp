@@ -719,8 +719,13 @@ class SampleFileReader {
       skip_or_throw(line_number, decimal_commas_problem(trimmed));
       return;
     }
-    if (field_count_ == 0 && file_.header && !header_checked_ && !motioncal_raw)
-      check_header_width(line_number);
+    // Before the sample is parsed: fields the header's names cannot be matched to would be
+    // read as the wrong axes.
+    if (field_count_ == 0 && header_chose_columns_ && !motioncal_raw &&
+        !header_fits_line(line_number)) {
+      ++file_.skipped_lines;  // only reached with skip_bad
+      return;
+    }
     if (!columns_known_ && !choose_default_columns(line_number)) {
       ++file_.skipped_lines;  // only reached with skip_bad
       return;
@@ -743,6 +748,8 @@ class SampleFileReader {
       return;
     }
     if (field_count_ == 0) {
+      if (file_.header && !header_chose_columns_ && !motioncal_raw && !header_width_matches())
+        file_.warnings.push_back(header_width_problem(line_number));
       field_count_ = fields_.size();
       first_data_line_ = line_number;
     }
@@ -775,6 +782,11 @@ class SampleFileReader {
   }
 
   SampleFile finish() {
+    // Every line the header was compared with was skipped for its width: none can be read.
+    if (header_mismatch_line_ != 0 && field_count_ == 0 && file_.labelled_samples == 0) {
+      throw SampleFileError(header_mismatch_line_,
+                            header_mismatch_ + " (nor has any later line as many fields)");
+    }
     if (needs_header_ && !file_.header && !json_keys_) {  // JSON lines name their keys
       throw SampleFileError(0, "--columns names columns but the file has no header line");
     }
@@ -975,28 +987,39 @@ class SampleFileReader {
     warn_if_other_sensor();
   }
 
-  // The header against the first data line: as many names as fields, a trailing comma on
-  // either aside. When the header's names chose the columns a mismatch leaves them unmatched
-  // to the fields: an error even with skip_bad (every line would be misread); else a warning.
-  void check_header_width(std::size_t line_number) {
-    header_checked_ = true;
-    const std::vector<std::string>& names = *file_.header;
-    std::size_t name_count = names.size();
+  // The header against the line in fields_: as many names as fields, a trailing comma on
+  // either aside.
+  bool header_width_matches() const {
+    std::size_t name_count = file_.header->size();
     std::size_t field_count = fields_.size();
-    if (name_count > 0 && names.back().empty()) --name_count;
+    if (name_count > 0 && file_.header->back().empty()) --name_count;
     if (field_count > 0 && fields_.back().empty()) --field_count;
-    if (name_count == field_count) return;
-    const std::string problem = "the header (line " + std::to_string(header_line_) + ") has " +
-                                std::to_string(names.size()) + " names but line " +
-                                std::to_string(line_number) + ", the first data line, has " +
-                                std::to_string(fields_.size()) + " fields";
-    if (header_chose_columns_) {
-      throw SampleFileError(line_number, problem +
-                                             ": its names cannot be matched to the fields; choose "
-                                             "the columns by number with --columns");
-    }
-    file_.warnings.push_back(problem);
+    return name_count == field_count;
   }
+
+  std::string header_width_problem(std::size_t line_number) const {
+    return "the header (line " + std::to_string(header_line_) + ") has " +
+           std::to_string(file_.header->size()) + " names but line " + std::to_string(line_number) +
+           ", the first data line, has " + std::to_string(fields_.size()) + " fields";
+  }
+
+  // When the header's names chose the columns, a first data line of another width leaves them
+  // unmatched to its fields: an error (every line would be misread). With skip_bad it is a bad
+  // line like any other (a torn first line): false, and the next line is compared; finish()
+  // throws when none matches.
+  bool header_fits_line(std::size_t line_number) {
+    if (header_width_matches()) return true;
+    const std::string problem = header_width_problem(line_number) + kHeaderMismatchAdvice;
+    if (!options_.skip_bad) throw SampleFileError(line_number, problem);
+    if (header_mismatch_line_ == 0) {
+      header_mismatch_line_ = line_number;
+      header_mismatch_ = problem;
+    }
+    return false;
+  }
+
+  static constexpr char kHeaderMismatchAdvice[] =
+      ": its names cannot be matched to the fields; choose the columns by number with --columns";
 
   // The fitted columns, when the header names them like an accelerometer's or a gyroscope's.
   void warn_if_other_sensor() {
@@ -1172,12 +1195,13 @@ class SampleFileReader {
   std::vector<Eigen::Vector3d> chunk_;  // with a sink: samples not yet handed on
   SampleFile file_;
   ReaderState state_ = ReaderState::expecting_first_line;
-  bool needs_header_ = false;          // some column is given by name
-  bool columns_known_ = false;         // file_.columns holds the columns to read
-  bool header_chose_columns_ = false;  // the header's names picked file_.columns
-  bool header_checked_ = false;        // check_header_width ran
-  std::size_t header_line_ = 0;        // the header's line number, when there is one
-  std::size_t chip_line_ = 0;          // the first "# chip:" line's number, when there is one
+  bool needs_header_ = false;             // some column is given by name
+  bool columns_known_ = false;            // file_.columns holds the columns to read
+  bool header_chose_columns_ = false;     // the header's names picked file_.columns
+  std::size_t header_mismatch_line_ = 0;  // with skip_bad: the first line skipped for its width
+  std::string header_mismatch_;           // and why
+  std::size_t header_line_ = 0;           // the header's line number, when there is one
+  std::size_t chip_line_ = 0;             // the first "# chip:" line's number, when there is one
   std::vector<std::string_view> fields_;
   std::optional<std::array<JsonPath, 3>> json_keys_;  // chosen on the first JSON object
   std::size_t expected_bytes_ = 0;       // the input's size, until the samples are reserved for it

@@ -557,6 +557,53 @@ TEST(SampleFile, AHeaderWithMoreOrFewerNamesThanTheDataLineHasFieldsIsNamed) {
   EXPECT_TRUE(read("mx,my,mz,\n1,2,3\n").warnings.empty());
 }
 
+// A torn first data line after a header is a bad line like any other: skipped with skip_bad,
+// the header then compared with the next line; without, the header's error. A header no data
+// line matches stays an error.
+TEST(SampleFile, WithSkipBadATornFirstDataLineAfterAHeaderIsSkipped) {
+  const std::string good = "1,2,3\n4,5,6\n7,8,9\n";
+  for (const char* torn : {"2.5,-3\n", "2.5,-3,4,1\n", "1,2\n3,4\n"}) {
+    SCOPED_TRACE(torn);
+    const SampleFile skipped = read("mx,my,mz\n" + std::string(torn) + good, {}, true);
+    EXPECT_EQ(skipped.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}, {4, 5, 6}, {7, 8, 9}}));
+    EXPECT_EQ(skipped.skipped_lines, std::string(torn) == "1,2\n3,4\n" ? 2U : 1U);
+    EXPECT_TRUE(skipped.warnings.empty()) << skipped.warnings[0];
+    // The same line later is skipped as well: the first line is no different.
+    EXPECT_EQ(
+        read("mx,my,mz\n1,2,3\n" + std::string(torn) + "4,5,6\n7,8,9\n", {}, true).skipped_lines,
+        skipped.skipped_lines);
+    try {
+      read("mx,my,mz\n" + std::string(torn) + good);
+      ADD_FAILURE() << "the torn line was read";
+    } catch (const SampleFileError& error) {
+      EXPECT_EQ(error.line(), 2U);
+      EXPECT_NE(std::string(error.what())
+                    .find("the header (line 1) has 3 names but line 2, the "
+                          "first data line, has"),
+                std::string::npos)
+          << error.what();
+    }
+  }
+  // Columns named by --columns: the same.
+  EXPECT_EQ(read("t,mx,my,mz\n0,2.5\n0,1,2,3\n", {"mx", "my", "mz"}, true).samples,
+            (std::vector<Eigen::Vector3d>{{1, 2, 3}}));
+  // A header that no data line matches: an error with skip_bad too, naming the first line.
+  try {
+    read("t,mx,my,mz\n1,2,3\n4,5,6\n", {}, true);
+    ADD_FAILURE() << "a header of 4 names was matched to lines of 3 fields";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(error.line(), 2U);
+    EXPECT_STREQ(error.what(),
+                 "the header (line 1) has 4 names but line 2, the first data line, has 3 "
+                 "fields: its names cannot be matched to the fields; choose the columns by "
+                 "number with --columns (nor has any later line as many fields)");
+  }
+  // A header that only names: the warning is of the first line read, not of one skipped.
+  const SampleFile named_only = read("a,b,c\n2.5,-3\n1,2,3\n", {}, true);
+  EXPECT_EQ(named_only.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}}));
+  EXPECT_TRUE(named_only.warnings.empty()) << named_only.warnings[0];
+}
+
 TEST(SampleFile, AUnitInParenthesesOrBracketsReadsAsTheUnitSuffix) {
   struct UnitCase {
     const char* text;

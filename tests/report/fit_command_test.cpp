@@ -685,6 +685,30 @@ TEST_F(FitCommand, SkipBadSkipsAndCounts) {
   EXPECT_EQ(j.at("samples").at("total"), 347);
 }
 
+// A header, then a torn first data line: with --skip-bad skipped as the same line later is;
+// without, the header's error naming it.
+TEST_F(FitCommand, SkipBadSkipsATornFirstDataLineAfterTheHeader) {
+  const std::string body = bazhin_with("");
+  const RunResult first =
+      run({"--skip-bad", write_file("torn2.txt", "mx my mz\n2.5 -3\n" + body).string()});
+  ASSERT_EQ(first.exit_status, 0) << first.err;
+  const json j = json::parse(first.out);
+  EXPECT_EQ(j.at("samples").at("skipped_lines"), 1);
+  EXPECT_EQ(j.at("samples").at("total"), 347);
+  const std::size_t second_line = body.find('\n') + 1;
+  const std::string later =
+      "mx my mz\n" + body.substr(0, second_line) + "2.5 -3\n" + body.substr(second_line);
+  const RunResult third = run({"--skip-bad", write_file("torn3.txt", later).string()});
+  ASSERT_EQ(third.exit_status, 0) << third.err;
+  EXPECT_EQ(json::parse(third.out).at("calibration"), j.at("calibration"));
+  const RunResult strict = run({write_file("torn2.txt", "mx my mz\n2.5 -3\n" + body).string()});
+  EXPECT_EQ(strict.exit_status, 2);
+  EXPECT_NE(strict.err.find(
+                "the header (line 1) has 3 names but line 2, the first data line, has 2 fields"),
+            std::string::npos)
+      << strict.err;
+}
+
 TEST_F(FitCommand, UnknownColumnNameListsTheHeader) {
   const RunResult r = run({"--columns", "mx,my,bz", kCkExplorer});
   EXPECT_EQ(r.exit_status, 2);
