@@ -699,6 +699,10 @@ class SampleFileReader {
                                   ": --columns names columns but the file has no header line "
                                   "before its first data line (this line holds numbers)");
       }
+    } else if (file_.header && !motioncal_raw &&
+               repeats_header(without_timestamp(trim(written)), line_number)) {
+      ++file_.ignored_lines;
+      return;
     }
     if (!columns_known_ && motioncal_raw && options_.columns.empty()) {
       file_.columns = kMotionCalRawColumns;
@@ -985,6 +989,42 @@ class SampleFileReader {
     columns_known_ = true;
     header_chose_columns_ = true;
     warn_if_other_sensor();
+  }
+
+  // A line of names after the header, split into fields_: the header again (files joined, as
+  // two GET /samples downloads are) is read past. One naming the fitted columns in a unit the
+  // header does not is an error even with skip_bad: the samples after it are in another unit.
+  // Any other is no header repeat, and malformed as before.
+  bool repeats_header(std::string_view text, std::size_t line_number) const {
+    if (std::any_of(fields_.begin(), fields_.end(), is_number_token)) return false;
+    const std::vector<std::string> names = header_names(text, semicolon_separated_ ? ';' : ',');
+    if (names == *file_.header) return true;
+    const std::optional<Unit> unit = fitted_columns_unit(names);
+    const std::optional<Unit> header_unit = fitted_columns_unit(*file_.header);
+    if (!unit || unit == header_unit) return false;
+    const auto fitted = [&](const std::vector<std::string>& n) {
+      std::string listed;
+      for (std::size_t i = 0; i < 3; ++i)
+        listed += (i == 0 ? "" : ", ") + (file_.columns[i] < n.size() ? n[file_.columns[i]] : "-");
+      return listed;
+    };
+    throw SampleFileError(line_number,
+                          "line " + std::to_string(line_number) + " names the fitted columns " +
+                              fitted(names) + ", in " + to_string(*unit) + ", the header (line " +
+                              std::to_string(header_line_) + ") " + fitted(*file_.header) +
+                              ": one fit needs one unit (files in two units joined?)");
+  }
+
+  // The one unit `names` give the fitted columns (x_uT,y_uT,z_uT), if they name one.
+  std::optional<Unit> fitted_columns_unit(const std::vector<std::string>& names) const {
+    std::optional<Unit> unit;
+    for (std::size_t i = 0; i < 3; ++i) {
+      if (file_.columns[i] >= names.size()) return std::nullopt;
+      const auto named = unit_named_column(names[file_.columns[i]]);
+      if (!named || (unit && named->unit != *unit)) return std::nullopt;
+      unit = named->unit;
+    }
+    return unit;
   }
 
   // The header against the line in fields_: as many names as fields, a trailing comma on

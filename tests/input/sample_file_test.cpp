@@ -698,16 +698,31 @@ TEST(SampleFile, AChipCommentBeforeTheHeaderNamesTheSamplesChip) {
   EXPECT_EQ(read("# logged on bench 2\nx,y,z\n1,2,3\n").chip, "");
 }
 
-// Two GET /samples downloads joined into one file: the same chip twice reads as one file, two
-// chips are an error naming both lines (one fit is of one sensor, one export of one frame), and
-// a chip named only after samples is taken with a warning that says so.
+// What magcald's GET /samples sends: a chip line, the header naming the unit, `rows` samples.
+std::string samples_download(std::string_view chip, bool configured, Unit unit, int rows,
+                             int first = 0) {
+  std::string text = chip_comment_line(chip, configured) + axis_columns_header(unit) + "\n";
+  for (int i = first; i < first + rows; ++i)
+    text += std::to_string(i) + "," + std::to_string(-i) + ",0.5\n";
+  return text;
+}
+
+// Two GET /samples downloads joined into one file (each its chip line and header): the same
+// chip twice reads as one file, two chips are an error naming both lines (one fit is of one
+// sensor, one export of one frame), and a chip named only after samples is taken with a
+// warning that says so.
 TEST(SampleFile, AChipLineAfterTheDataIsHonouredAndTwoChipsAreAnError) {
   const std::string qmc = chip_comment_line("qmc5883l", false) + "x_uT,y_uT,z_uT\n1,2,3\n";
   const std::string hmc = chip_comment_line("hmc5883l", false) + "x_uT,y_uT,z_uT\n4,5,6\n";
-  const SampleFile same = read(qmc + chip_comment_line("qmc5883l", true) + "7,8,9\n");
+  const SampleFile same = read(samples_download("qmc5883l", false, Unit::microtesla, 300) +
+                               samples_download("qmc5883l", true, Unit::microtesla, 300, 300));
   EXPECT_EQ(same.chip, "qmc5883l");
   EXPECT_TRUE(same.chip_configured) << "identified only when every line says so";
-  EXPECT_EQ(same.sample_count, 2u);
+  EXPECT_EQ(same.sample_count, 600u);
+  EXPECT_EQ(same.samples.back(), Eigen::Vector3d(599, -599, 0.5));
+  EXPECT_EQ(same.ignored_lines, 1u) << "the second header";
+  EXPECT_EQ(same.unit, Unit::microtesla);
+  EXPECT_TRUE(same.warnings.empty()) << same.warnings[0];
   try {
     read(qmc + hmc);
     ADD_FAILURE() << "two chips in one file were read";
@@ -722,6 +737,39 @@ TEST(SampleFile, AChipLineAfterTheDataIsHonouredAndTwoChipsAreAnError) {
   EXPECT_EQ(late.warnings,
             (std::vector<std::string>{"line 2 names the chip 'qmc5883l' after data "
                                       "lines (from line 1), taken as that chip's too"}));
+}
+
+// A header line again after data lines is read past as files joined; one naming the fitted
+// columns in another unit is an error naming both lines, even with skip_bad; other lines of
+// names are malformed as before.
+TEST(SampleFile, AHeaderRepeatedAfterTheDataIsReadPastUnlessItNamesAnotherUnit) {
+  const SampleFile joined = read("x,y,z\n1,2,3\nx,y,z\n4,5,6\n");
+  EXPECT_EQ(joined.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}, {4, 5, 6}}));
+  EXPECT_EQ(joined.ignored_lines, 1u);
+  EXPECT_EQ(joined.skipped_lines, 0u);
+  EXPECT_EQ(read("t;mx;my;mz\n0;1,5;2;3\nt;mx;my;mz\n1;4;5;6,5\n").samples,
+            (std::vector<Eigen::Vector3d>{{1.5, 2, 3}, {4, 5, 6.5}}));
+  for (const bool skip_bad : {false, true}) {
+    try {
+      read(samples_download("qmc5883l", false, Unit::microtesla, 300) +
+               samples_download("qmc5883l", false, Unit::milligauss, 300),
+           {}, skip_bad);
+      ADD_FAILURE() << "read samples in uT and mG as one unit";
+    } catch (const SampleFileError& error) {
+      EXPECT_EQ(error.line(), 304u);
+      EXPECT_STREQ(error.what(),
+                   "line 304 names the fitted columns x_mG, y_mG, z_mG, in mG, the header (line 2) "
+                   "x_uT, y_uT, z_uT: one fit needs one unit (files in two units joined?)");
+    }
+  }
+  try {
+    read("x_uT,y_uT,z_uT\n1,2,3\nmx,my,mz\n4,5,6\n");
+    ADD_FAILURE() << "another header was read past";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(error.line(), 3u);
+    EXPECT_NE(std::string(error.what()).find("'mx' is not a number"), std::string::npos)
+        << error.what();
+  }
 }
 
 // The header magcald's GET /samples writes (x_uT,y_uT,z_uT, ...; axis_column_name) names the

@@ -709,6 +709,28 @@ TEST_F(FitCommand, SkipBadSkipsATornFirstDataLineAfterTheHeader) {
       << strict.err;
 }
 
+// Two GET /samples downloads of one chip joined, each its chip line and header: one file of
+// both downloads' samples, in the unit their header names.
+TEST_F(FitCommand, TwoJoinedDownloadsOfOneChipFitAsOneFile) {
+  std::ifstream in(kBazhin);
+  std::vector<std::string> rows;
+  for (std::string line; std::getline(in, line);) rows.push_back(line);
+  const auto download = [&](std::size_t from, std::size_t to) {
+    std::string text = "# chip: qmc5883l\nx_uT,y_uT,z_uT\n";
+    for (std::size_t i = from; i < to; ++i) text += rows[i] + "\n";
+    return text;
+  };
+  const std::string joined = download(0, 300) + download(300, rows.size());
+  const RunResult r = run({write_file("joined.csv", joined).string()});
+  ASSERT_EQ(r.exit_status, 0) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j.at("samples").at("total"), 347);
+  EXPECT_EQ(j.at("samples").at("skipped_lines"), 0);
+  EXPECT_EQ(j.at("calibration"),
+            json::parse(run({write_file("one.csv", download(0, rows.size())).string()}).out)
+                .at("calibration"));
+}
+
 TEST_F(FitCommand, UnknownColumnNameListsTheHeader) {
   const RunResult r = run({"--columns", "mx,my,bz", kCkExplorer});
   EXPECT_EQ(r.exit_status, 2);

@@ -32,9 +32,10 @@ struct SampleFile {
   std::vector<Eigen::Vector3d> samples;  // empty after a scan (scan_sample_path)
   std::size_t sample_count = 0;          // samples read: samples.size(), or a scan's count
   std::size_t skipped_lines = 0;
-  // Lines before the header with fewer than three numbers (a logger's "Fs,50.00"), and tagged
+  // Lines before the header with fewer than three numbers (a logger's "Fs,50.00"), tagged
   // serial-monitor records other than "Raw:" that are no labelled sample (MotionCal's "Uni:",
-  // "Cal1:", a sketch's "Sensor: HMC5883"): read past, counted.
+  // "Cal1:", a sketch's "Sensor: HMC5883"), and the header repeated (files joined): read past,
+  // counted.
   std::size_t ignored_lines = 0;
   // For a person, e.g. the fitted columns are named like an accelerometer's.
   std::vector<std::string> warnings;
@@ -100,8 +101,13 @@ class SampleFileError : public std::runtime_error {
 //   Selecting columns by name requires it. A header with ',' (or ';' in a ';' file, or tab)
 //   between its names is split on that only, so names may hold blanks ("Mag X", "time stamp").
 //   When its names pick the fitted columns it must have as many names as the first data line
-//   has fields (a trailing comma on either aside), an error even with skip_bad; otherwise a
-//   mismatch is a warning.
+//   has fields (a trailing comma on either aside): an error, and with skip_bad such a line (a
+//   torn one) is skipped and the next compared, an error when no data line matches; otherwise
+//   a mismatch with the first data line read is a warning.
+// - A line of names after the header: the header again (files joined, as two GET /samples
+//   downloads are, each its chip line and header) is read past, counted in ignored_lines; one
+//   naming the fitted columns in another unit (x_mG after x_uT) is an error even with skip_bad,
+//   naming both lines; any other is malformed.
 // - A field in double quotes ("-0.0969686", spreadsheet exports) is read without them.
 // - Default columns: the header's magnetometer columns when it names them (mx/my/mz, mag_x,
 //   magX, Mx, MagX, "Mag X", compass_x, ...; see is_magnetometer_name), else axis letters with
