@@ -92,10 +92,19 @@ Reading field_ut(const json& result) {
   return {*field.value * *radius.value / *target.value * *ut.value, {}};
 }
 
+// A value of the calibrated samples' sphere as a fraction of the target field, so one limit
+// serves fits to a unit sphere and to `field` 48 alike.
+Reading of_target_field(const json& result, const Reading& value) {
+  if (!value.value) return value;
+  const Reading target = number_at(result, {"calibration", "target_field"});
+  if (!target.value || *target.value <= 0) return {std::nullopt, "not in the result"};
+  return {*value.value / *target.value, {}};
+}
+
 enum class Compare { at_most, at_least };
 
 // The units a check's limit and value are in, as its output row names them.
-constexpr const char* kCalibrated = "calibrated";  // of the target field (1 unless `field`)
+constexpr const char* kCalibrated = "calibrated";  // a fraction of the target field
 constexpr const char* kFraction = "fraction";      // 0..1
 constexpr const char* kMicrotesla = "uT";          // converted from the result's unit
 
@@ -120,18 +129,18 @@ struct NumericCheck {
 const NumericCheck kAcceptanceChecks[] = {
     {"radius_std_max", &AcceptanceLimits::radius_std_max, kCalibrated, Compare::at_most,
      [](const json& r) {
-       return number_at(r, {"verification", "radius_std"});
+       return of_target_field(r, number_at(r, {"verification", "radius_std"}));
      }},
     {"center_max", &AcceptanceLimits::center_max, kCalibrated, Compare::at_most,
-     verification_center},
+     [](const json& r) { return of_target_field(r, verification_center(r)); }},
     {"radius_min", &AcceptanceLimits::radius_min, kCalibrated, Compare::at_least,
      [](const json& r) {
-       return number_at(r, {"verification", "radius"});
+       return of_target_field(r, number_at(r, {"verification", "radius"}));
      },
      kUnbounded, &AcceptanceLimits::radius_max},
     {"radius_max", &AcceptanceLimits::radius_max, kCalibrated, Compare::at_most,
      [](const json& r) {
-       return number_at(r, {"verification", "radius"});
+       return of_target_field(r, number_at(r, {"verification", "radius"}));
      }},
     {"coverage_min", &AcceptanceLimits::coverage_min, kFraction, Compare::at_least,
      [](const json& r) {

@@ -459,6 +459,27 @@ TEST_F(FitCommand, OptionsReachTheFit) {
   EXPECT_EQ(jo.at("samples").at("outliers"), 0);
 }
 
+// The sphere checks are fractions of the target field: the README's limits pass the same
+// capture whether it is fitted to a unit sphere or to --field 50 (a station fitting to its
+// local field in uT), with the same values.
+TEST_F(FitCommand, SphereLimitsAreFractionsOfTheTargetField) {
+  const std::string limits = "radius_std_max=0.05,center_max=0.05,radius_min=0.98,radius_max=1.02";
+  const RunResult unit = run({"--accept", limits, kBazhin});
+  const RunResult local = run({"--field", "50", "--accept", limits, kBazhin});
+  ASSERT_EQ(unit.exit_status, 0) << unit.err;
+  ASSERT_EQ(local.exit_status, 0) << local.err;
+  const json a = json::parse(unit.out).at("acceptance");
+  const json b = json::parse(local.out).at("acceptance");
+  EXPECT_TRUE(b.at("pass").get<bool>()) << b.dump();
+  ASSERT_EQ(a.at("checks").size(), 4u);
+  ASSERT_EQ(b.at("checks").size(), 4u);
+  for (std::size_t i = 0; i < 4; ++i) {
+    const double value = a["checks"][i].at("value").get<double>();
+    EXPECT_NEAR(b["checks"][i].at("value").get<double>(), value, 1e-6 * std::abs(value) + 1e-12)
+        << a["checks"][i].at("name");
+  }
+}
+
 TEST_F(FitCommand, EveryExportFormatIsPrinted) {
   const RunResult c = run({"--format", "c", kBazhin});
   ASSERT_EQ(c.exit_status, 0) << c.err;
