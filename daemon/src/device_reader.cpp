@@ -199,7 +199,8 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
       log::info("device " + config_.display_path + ": sensor found");
     if (!samples_.empty()) {
       track_gain(samples_);
-      store_.add_samples(samples_, now);
+      store_.add_samples(samples_, protocol::output_units(decoder_options(), decoder_->format()),
+                         now);
     }
     if (!acks_.empty()) on_acks(acks_);
   }

@@ -33,6 +33,7 @@ struct SessionStore::Stored : Session {
   bool session_on_disk = false;
   // Under write_mutex_ (the writer's side):
   bool files_ready = false;  // directory, session.json and samples.csv exist
+  std::string log_units;     // the unit samples.csv's header names
   storage::SampleLog log;    // its fd only; the bytes are `pending`
   bool log_broken = false;   // gave up writing samples.csv (disk broken too long)
   bool log_deleted = false;  // samples.csv was found deleted while open: rewrite it from memory
@@ -83,10 +84,12 @@ struct SessionStore::SyncJob {
   std::uint64_t version = 0;                  // ... of this version
   bool open_files = false;                    // create the dir and open samples.csv first
   std::string samples_header;                 // ... whose header names the session's unit
+  std::string units;                          // ... that unit
   std::optional<SampleChunks::View> rewrite;  // samples.csv was deleted: write these anew
-  std::string bytes;                          // sample lines to append
-  std::size_t written = 0;                    // ... of which reached the file
-  bool close = false;                         // close samples.csv once all is written
+  bool relabel = false;     // ... or its header names a unit the session no longer has
+  std::string bytes;        // sample lines to append
+  std::size_t written = 0;  // ... of which reached the file
+  bool close = false;       // close samples.csv once all is written
   bool session_saved = false;
 };
 
@@ -124,8 +127,17 @@ std::optional<SessionStore::SyncJob> SessionStore::take_sync_job_locked(Stored& 
   SyncJob job;
   job.session = &s;
   job.samples_header = storage::samples_header(s.units);
+  job.units = s.units;
   job.open_files =
       !s.files_ready && !s.log_broken && !s.log_deleted && (s.collecting || !s.pending.empty());
+  // Opened at the start, before the first samples said their unit (add_samples_locked): the
+  // header must name theirs. Only a session without samples changes unit, so all are in memory.
+  if (s.files_ready && !s.log_broken && s.log_units != s.units &&
+      s.samples.size() == s.sample_count) {
+    job.rewrite = s.samples.view(0, SIZE_MAX);
+    job.relabel = true;
+    s.pending.clear();
+  }
   if (s.log_deleted) {
     // Every sample of the session is in memory: the new file gets them all, so what waited
     // for the old one is not written twice.
@@ -177,8 +189,10 @@ bool SessionStore::write_session_files(SyncJob& job, std::vector<std::string>& e
     if (auto error =
             s.log.open(state_dir_.session_file(s.id, StateDir::kSamplesFile), job.samples_header))
       errors.push_back(*error);
-    else
+    else {
       s.files_ready = true;
+      s.log_units = job.units;
+    }
   }
   if (job.rewrite && job.session_saved) rewrite_samples(job, errors, rewritten);
   if (s.files_ready && !job.bytes.empty()) {
@@ -216,6 +230,12 @@ void SessionStore::rewrite_samples(SyncJob& job, std::vector<std::string>& error
     return;
   }
   s.files_ready = true;
+  s.log_units = job.units;
+  if (job.relabel) {  // no damage: not a rewrite /status reports
+    log::info("storage: " + file.full().string() + " of session " + s.id + " now headed in " +
+              job.units + ", the unit of its first samples");
+    return;
+  }
   s.log_deleted = false;
   rewritten.push_back(file.full().string() + " of session " + s.id +
                       " was deleted under magcald; rewritten with its " +
@@ -245,14 +265,14 @@ void SessionStore::stop_locked(Stored& s, const std::string& reason) {
             " samples");
 }
 
-void SessionStore::add_samples(const std::vector<protocol::Sample>& samples,
+void SessionStore::add_samples(const std::vector<protocol::Sample>& samples, protocol::Units units,
                                Clock::time_point now) {
   {
     std::lock_guard lock(mutex_);
     Stored* s = current_locked();
     if (s == nullptr || !s->collecting) return;
     try {
-      add_samples_locked(*s, samples, now);
+      add_samples_locked(*s, samples, units, now);
     } catch (const std::exception& error) {
       // e.g. bad_alloc of a new chunk: the I/O thread goes on collecting; this batch is lost.
       log::error(std::string("session ") + s->id + ": samples dropped: " + error.what());
@@ -263,7 +283,24 @@ void SessionStore::add_samples(const std::vector<protocol::Sample>& samples,
 }
 
 void SessionStore::add_samples_locked(Stored& s, const std::vector<protocol::Sample>& samples,
-                                      Clock::time_point now) {
+                                      protocol::Units units, Clock::time_point now) {
+  const std::string unit = protocol::to_string(units);
+  if (!samples.empty() && s.units != unit) {
+    if (s.sample_count > 0) {
+      // Another device at the same path, or another format: a fit of both would be wrong.
+      log::error("session " + s.id + ": samples in " + unit + " arrived after " +
+                 std::to_string(s.sample_count) + " in " + s.units +
+                 "; stopped so they are not mixed");
+      stop_locked(s, "units_changed");
+      return;
+    }
+    // Started before the format was known (--format auto hands on --units until the first
+    // line): every sample of the session is in the unit of its first ones.
+    log::info("session " + s.id + ": its samples are in " + unit + " (recorded " +
+              (s.units.empty() ? std::string("none") : s.units) + " at its start)");
+    s.units = unit;
+    changed_locked(s);
+  }
   // A session started before the bridge identified its chip (no identify answer, no frame yet):
   // its first binary frames carry the chip id, and every sample of the session is theirs.
   if (s.chip_source != "device" && s.sample_count == 0 && !samples.empty() &&

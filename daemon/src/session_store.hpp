@@ -88,7 +88,11 @@ class SessionStore {
   void load();
 
   // --- I/O thread ---
-  void add_samples(const std::vector<protocol::Sample>& samples, Clock::time_point now);
+  // `units` is the unit the samples are in (the decoder's). A session takes the unit of its
+  // first samples (it may have started before the format was known); samples of another unit
+  // later stop it (stop_reason "units_changed") rather than be mixed with its own.
+  void add_samples(const std::vector<protocol::Sample>& samples, protocol::Units units,
+                   Clock::time_point now);
   // Every ~0.5 s: writes pending samples to disk, enforces duration and coverage limits,
   // refreshes the center estimate, the coverage and the rate.
   void tick(Clock::time_point now);
@@ -183,6 +187,7 @@ class SessionStore {
   // samples.csv turned out deleted while open.
   bool write_session_files(SyncJob& job, std::vector<std::string>& errors,
                            std::vector<std::string>& rewritten);
+  // samples.csv anew from memory: it was deleted, or its header names another unit.
   void rewrite_samples(SyncJob& job, std::vector<std::string>& errors,
                        std::vector<std::string>& rewritten);
   // What reached the disk: session.json's version, unwritten bytes back in front.
@@ -208,7 +213,7 @@ class SessionStore {
   std::uint64_t store_result_locked(const std::string& session_id, const nlohmann::json& result,
                                     const std::string& verdict);
   void add_samples_locked(Stored& session, const std::vector<protocol::Sample>& samples,
-                          Clock::time_point now);
+                          protocol::Units units, Clock::time_point now);
   void storage_failed_locked(const std::string& message);
   void storage_succeeded_locked();
 

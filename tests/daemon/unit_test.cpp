@@ -285,7 +285,7 @@ TEST(SessionStore, LimitsStopWithTheirReason) {
   request.max_samples = 50;
   ASSERT_TRUE(store.start(request));
   EXPECT_FALSE(store.start({})) << "a second collecting session must be refused";
-  store.add_samples(ring(80), SessionStore::Clock::now());
+  store.add_samples(ring(80), magcal::Unit::microtesla, SessionStore::Clock::now());
   const auto session = store.current_session_json();
   EXPECT_EQ(session["state"], "stopped");
   EXPECT_EQ(session["stop_reason"], "max_samples");
@@ -298,7 +298,7 @@ TEST(SessionStore, LimitsStopWithTheirReason) {
   StartRequest coverage;
   coverage.auto_stop_coverage = 0.5;
   ASSERT_TRUE(store.start(coverage));
-  store.add_samples(ring(2000), SessionStore::Clock::now());
+  store.add_samples(ring(2000), magcal::Unit::microtesla, SessionStore::Clock::now());
   store.tick(SessionStore::Clock::now());
   const auto covered = store.current_session_json();
   EXPECT_EQ(covered["stop_reason"], "coverage");
@@ -312,7 +312,7 @@ TEST(SessionStore, ReloadRecoversCollectingSessionAndSetsAsideDamage) {
     SessionStore store(dir.path);
     store.load();
     id = (*store.start({}))["id"];
-    store.add_samples(ring(300), SessionStore::Clock::now());
+    store.add_samples(ring(300), magcal::Unit::microtesla, SessionStore::Clock::now());
     store.flush();  // as the 0.5 s tick would; then the process "dies" without stopping
     store.store_result(id, {{"quality", {{"verdict", "good"}}}, {"calibration", {}}}, "good");
   }
@@ -480,7 +480,7 @@ TEST(SessionStore, ConcurrentStartStopLeavesAtMostOneCollectingAndLosesNoSample)
   std::thread feeder([&] {
     const auto batch = ring(10);
     while (!done) {
-      store.add_samples(batch, SessionStore::Clock::now());
+      store.add_samples(batch, magcal::Unit::microtesla, SessionStore::Clock::now());
       fed += batch.size();
     }
   });
@@ -523,7 +523,7 @@ TEST(Storage, TornLastLineIsCutFromTheFileSoARestartDoesNotCountItAgain) {
     SessionStore store(dir.path);
     store.load();
     id = (*store.start({}))["id"];
-    store.add_samples(ring(40), SessionStore::Clock::now());
+    store.add_samples(ring(40), magcal::Unit::microtesla, SessionStore::Clock::now());
     store.flush();
   }
   const fs::path samples = dir.path / "sessions" / id / "samples.csv";
@@ -652,8 +652,8 @@ TEST(SessionStore, ASessionWithoutMaxSamplesStopsAtTheDefaultLimit) {
   SessionStore store(dir.path, /*default_max_samples=*/300);
   store.load();
   ASSERT_TRUE(store.start({}));
-  store.add_samples(ring(200), SessionStore::Clock::now());
-  store.add_samples(ring(200), SessionStore::Clock::now());
+  store.add_samples(ring(200), magcal::Unit::microtesla, SessionStore::Clock::now());
+  store.add_samples(ring(200), magcal::Unit::microtesla, SessionStore::Clock::now());
   const auto session = store.current_session_json();
   EXPECT_EQ(session["state"], "stopped");
   EXPECT_EQ(session["stop_reason"], "max_samples");
@@ -668,8 +668,35 @@ TEST(SessionStore, ASessionWithoutMaxSamplesStopsAtTheDefaultLimit) {
   StartRequest larger;
   larger.max_samples = 500;
   ASSERT_TRUE(store.start(larger));
-  store.add_samples(ring(400), SessionStore::Clock::now());
+  store.add_samples(ring(400), magcal::Unit::microtesla, SessionStore::Clock::now());
   EXPECT_EQ(store.current_session_json()["state"], "collecting");
+}
+
+// A session takes the unit of its first samples; samples of another unit later (a device swapped
+// at the same path) stop it with the reason, so no fit ever mixes the two.
+TEST(SessionStore, SamplesOfAnotherUnitStopTheSessionUnmixed) {
+  const TempDir dir("magcald-unit");
+  SessionStore store(dir.path);
+  store.load();
+  StartRequest request;
+  request.units = "uT";  // what --units said before the format was known
+  ASSERT_TRUE(store.start(request));
+  store.add_samples(ring(100), magcal::Unit::counts, SessionStore::Clock::now());
+  EXPECT_EQ(store.current_session_json()["units"], "counts");
+  store.add_samples(ring(100), magcal::Unit::counts, SessionStore::Clock::now());
+  store.add_samples(ring(50), magcal::Unit::microtesla, SessionStore::Clock::now());
+  const auto session = store.current_session_json();
+  EXPECT_EQ(session["state"], "stopped");
+  EXPECT_EQ(session["stop_reason"], "units_changed");
+  EXPECT_EQ(session["samples"], 200);
+  EXPECT_EQ(session["units"], "counts");
+  const std::string file =
+      read_text(dir.path / "sessions" / session["id"].get<std::string>() / "samples.csv");
+  EXPECT_EQ(file.rfind("x_counts,y_counts,z_counts\n", 0), 0u) << file.substr(0, 40);
+  EXPECT_EQ(storage::read_samples_csv(dir.path / "sessions" / session["id"].get<std::string>() /
+                                      "samples.csv")
+                .samples.size(),
+            200u);
 }
 
 // Once a fit is adopted the session counts coverage as fit::compute_coverage does under that

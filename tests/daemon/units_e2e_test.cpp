@@ -662,3 +662,83 @@ TEST(DaemonUnits, TheSamplesChipLineSaysWhetherTheDeviceIdentifiedTheChip) {
     }
   }
 }
+
+namespace {
+
+// `count` ascii lines of raw counts on an ellipsoid (radii ~500 counts, off centre), as a
+// sketch printing register values does.
+std::string count_lines(int count) {
+  std::string text;
+  for (int i = 0; i < count; ++i) {
+    const double u = -1 + 2.0 * (i + 0.5) / count;  // a spiral over the sphere
+    const double phi = 2.39996 * i;                 // golden angle, radians
+    const double s = std::sqrt(1 - u * u);
+    text += std::to_string(static_cast<int>(500 * s * std::cos(phi) + 100)) + "," +
+            std::to_string(static_cast<int>(450 * s * std::sin(phi) - 50)) + "," +
+            std::to_string(static_cast<int>(520 * u + 30)) + "\n";
+  }
+  return text;
+}
+
+// What a session's units look like from outside: the session object, /samples' header, the
+// state dir's samples.csv header and an unasked /fit.
+void expect_session_in_counts(DaemonProcess& daemon, const std::string& id) {
+  EXPECT_EQ(daemon.get("/sessions/" + id).json()["units"], "counts");
+  const std::string samples = daemon.get("/samples").body;
+  EXPECT_NE(samples.find("\nx_counts,y_counts,z_counts\n"), std::string::npos)
+      << samples.substr(0, 60);
+  const std::string file = read_text(daemon.state_dir() / "sessions" / id / "samples.csv");
+  EXPECT_EQ(file.rfind("x_counts,y_counts,z_counts\n", 0), 0u) << file.substr(0, 40);
+  const auto fitted = daemon.post("/fit");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  EXPECT_EQ(fitted.json()["units"], "counts");
+  // The lines' own radius (~490 counts), not those counts read as uT and converted.
+  const double radius = fitted.json()["calibration"]["field_radius"].get<double>();
+  EXPECT_GT(radius, 400);
+  EXPECT_LT(radius, 600);
+}
+
+}  // namespace
+
+// Under --format auto the unit is known at the first line: a session started before it (then
+// in --units' uT) takes the unit of its first samples, ascii counts, everywhere it is named,
+// also after a restart.
+TEST(DaemonUnits, ASessionStartedBeforeTheFirstLineTakesTheUnitOfItsSamples) {
+  TempDir state("magcal-units-early-start");
+  PtyPair pty;
+  DaemonConfig config;
+  config.args = {"--device", pty.slave_path()};  // --format auto, --input-units counts, --units uT
+  config.state_dir = state.path();
+  auto daemon = std::make_unique<DaemonProcess>(config);
+  start_healthy(*daemon);
+  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  const auto file = state.path() / "sessions" / id / "samples.csv";
+  // Opened at the start with the unit then expected.
+  ASSERT_TRUE(wait_until([&] { return std::filesystem::exists(file); }, 10s));
+  EXPECT_EQ(read_text(file).rfind("x_uT,y_uT,z_uT\n", 0), 0u);
+  pty.write(count_lines(600));
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 20s));
+  EXPECT_EQ(daemon->status()["device"]["format"], "ascii");
+  EXPECT_EQ(daemon->status()["session"]["units"], "counts");
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_TRUE(wait_until(
+      [&] {
+        const std::string lines = read_text(file);
+        return std::count(lines.begin(), lines.end(), '\n') == 601;
+      },
+      10s));
+  expect_session_in_counts(*daemon, id);
+  EXPECT_TRUE(daemon->status()["storage"]["rewritten"].empty()) << "no damage to report";
+
+  daemon->send_signal(SIGTERM);
+  const auto status = daemon->wait_exit(10s);
+  ASSERT_TRUE(status);
+  ASSERT_EQ(exit_code(*status), 0) << daemon->log_text();
+  daemon = std::make_unique<DaemonProcess>(config);
+  start_healthy(*daemon);
+  EXPECT_EQ(session_samples(*daemon), 600u);
+  expect_session_in_counts(*daemon, id);
+}
