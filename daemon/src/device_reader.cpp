@@ -222,7 +222,11 @@ void DeviceReader::disconnect(const std::string& reason) {
   {
     std::lock_guard lock(status_mutex_);
     connected_ = false;
+    // What this connection's device said of itself: another one may be plugged in at the path,
+    // and its format is detected anew (the next connection's decoder starts from --format).
     identity_.reset();
+    frame_chip_.reset();
+    detected_format_ = config_.format;
     commands_unanswered_ = false;
     base_counters_ = base_counters_ + current_counters_;
     current_counters_ = {};

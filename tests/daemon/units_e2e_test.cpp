@@ -742,3 +742,64 @@ TEST(DaemonUnits, ASessionStartedBeforeTheFirstLineTakesTheUnitOfItsSamples) {
   EXPECT_EQ(session_samples(*daemon), 600u);
   expect_session_in_counts(*daemon, id);
 }
+
+// A binary QMC5883L bridge unplugged and a text device (counts) plugged in at the same path:
+// what the daemon knew of the first is not said of the second. The session collecting across
+// the swap stops rather than mix uT and counts, and the next session names the configured chip
+// and the counts of its samples.
+TEST(DaemonUnits, ADeviceSwappedAtTheSamePathIsNotTakenForTheOldOne) {
+  TempDir dir("magcal-units-swap");
+  const auto link = dir.path() / "bridge";
+  auto pty = std::make_unique<PtyPair>();
+  std::filesystem::create_symlink(pty->slave_path(), link);
+  DaemonConfig config;
+  config.args = {"--device", link.string(), "--reconnect-max", "0.2"};  // --format auto
+  DaemonProcess daemon(config);
+  start_healthy(daemon);
+  ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 10s)) << daemon.log_text();
+  magcal::sim::SimOptions qmc;
+  qmc.chip = magcal::protocol::Chip::qmc5883l;
+  qmc.gain_code = 0;
+  qmc.rate_hz = 0;
+  Bridge bridge(qmc);
+  bridge.send(*pty, 10);
+  ASSERT_TRUE(wait_until([&] { return daemon.status()["device"]["chip"] == "qmc5883l"; }, 10s));
+  const auto first = daemon.post("/start");
+  ASSERT_EQ(first.status, 201) << first.body;
+  EXPECT_EQ(first.json()["chip"], "qmc5883l");
+  EXPECT_EQ(first.json()["units"], "uT");
+  bridge.send(*pty, 100);
+  ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 100; }, 10s));
+
+  // The swap, as udev does it: the link goes with the tty, and comes back with the new one.
+  std::filesystem::remove(link);
+  pty->close_master();
+  ASSERT_TRUE(wait_until([&] { return !connected(daemon); }, 5s));
+  pty = std::make_unique<PtyPair>();
+  std::filesystem::create_symlink(pty->slave_path(), link);
+  ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 5s)) << daemon.log_text();
+  json device = daemon.status()["device"];
+  EXPECT_EQ(device["format"], "auto") << device.dump();    // detected anew
+  EXPECT_EQ(device["chip"], "hmc5883l") << device.dump();  // --chip's: nothing names one yet
+
+  pty->write(count_lines(20));
+  ASSERT_TRUE(wait_until([&] { return daemon.status()["session"]["state"] == "stopped"; }, 10s));
+  json session = daemon.status()["session"];
+  EXPECT_EQ(session["stop_reason"], "units_changed") << session.dump();
+  EXPECT_EQ(session["samples"], 100) << "no counts among its uT samples";
+  EXPECT_EQ(session["units"], "uT");
+  EXPECT_NE(daemon.log_text().find("samples in counts arrived after 100 in uT"), std::string::npos)
+      << daemon.log_text();
+
+  const auto second = daemon.post("/start");
+  ASSERT_EQ(second.status, 201) << second.body;
+  EXPECT_EQ(second.json()["chip"], "hmc5883l");
+  EXPECT_EQ(second.json()["chip_source"], "configured");
+  pty->write(count_lines(50));
+  ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 50; }, 10s));
+  session = daemon.status()["session"];
+  EXPECT_EQ(session["units"], "counts") << session.dump();
+  EXPECT_EQ(session["chip"], "hmc5883l") << session.dump();
+  EXPECT_EQ(session["chip_source"], "configured") << session.dump();
+  EXPECT_EQ(daemon.status()["device"]["format"], "ascii");
+}
