@@ -175,8 +175,8 @@ std::optional<Reply> DaemonService::fit_request(const json& body, fit::FitOption
   return std::nullopt;
 }
 
-std::optional<Reply> DaemonService::fit_units(Unit stored, std::optional<Unit> requested,
-                                              Unit& units) const {
+std::optional<Reply> DaemonService::fit_units(const std::string& session_id, Unit stored,
+                                              std::optional<Unit> requested, Unit& units) const {
   if (!requested) {
     // The daemon's unit, which the stored samples may lack (a session in counts).
     units = conversion_factor(stored, device_.sample_units()) ? device_.sample_units() : stored;
@@ -184,17 +184,23 @@ std::optional<Reply> DaemonService::fit_units(Unit stored, std::optional<Unit> r
   }
   units = *requested;
   if (conversion_factor(stored, *requested)) return std::nullopt;
-  // Advice names the option output_units follows for this format: --units for frames,
-  // --input-units for ascii lines, which only the user can say the unit of.
-  const protocol::Format format = device_.sample_format();
-  const std::string option = protocol::units_option(format);
   const std::string wanted = to_string(*requested);
-  const std::string advice = format == protocol::Format::ascii
-                                 ? "the device sends ascii lines, in " +
-                                       std::string(to_string(device_.sample_units())) + " by " +
-                                       option + ": start magcald with " + option + " " + wanted +
-                                       " if they carry " + wanted
-                                 : "start magcald with " + option + " " + wanted;
+  std::string advice;
+  if (stored != device_.sample_units()) {
+    // Stored under another run or device: no option of this daemon changes a stored session.
+    advice = "session " + session_id + " was stored in " + to_string(stored) +
+             ", and no restart of magcald changes that";
+  } else {
+    // The option output_units follows for this format: --units for frames, --input-units for
+    // ascii lines, which only the user can say the unit of.
+    const protocol::Format format = device_.sample_format();
+    const std::string option = protocol::units_option(format);
+    advice = format == protocol::Format::ascii
+                 ? "the device sends ascii lines, in " + std::string(to_string(stored)) + " by " +
+                       option + ": start magcald with " + option + " " + wanted +
+                       " if they carry " + wanted
+                 : "start magcald with " + option + " " + wanted;
+  }
   return error_reply(409, "UNITS_UNAVAILABLE",
                      std::string("the samples are stored in ") + to_string(stored) +
                          " and cannot be converted to " + wanted + " (" + advice + ")");
@@ -210,7 +216,8 @@ Reply DaemonService::fit(const json& body) {
   if (!snapshot)
     return error_reply(409, "NO_SESSION", "there is no session to fit; POST /start first");
   const Unit stored_units = stored_unit_of(*snapshot);
-  if (auto error = fit_units(stored_units, requested_units, options.units)) return *error;
+  if (auto error = fit_units(snapshot->session_id, stored_units, requested_units, options.units))
+    return *error;
   std::optional<report::StoredPrior> prior;
   std::string prior_session;
   if (auto error = request_prior(body, options.units, prior, prior_session)) return *error;

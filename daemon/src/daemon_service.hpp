@@ -72,9 +72,10 @@ class DaemonService final : public web::Service {
                                         std::optional<Unit>& units) const;
   Unit stored_unit_of(const FitSnapshot& snapshot) const;
   // The unit to fit samples stored in `stored` in: the requested one (409 UNITS_UNAVAILABLE if
-  // no factor leads there), else the daemon's, else the stored one.
-  std::optional<web::Reply> fit_units(Unit stored, std::optional<Unit> requested,
-                                      Unit& units) const;
+  // no factor leads there; its advice names an option only when the stored unit is the daemon's
+  // own, not for session `session_id` stored in another), else the daemon's, else the stored one.
+  std::optional<web::Reply> fit_units(const std::string& session_id, Unit stored,
+                                      std::optional<Unit> requested, Unit& units) const;
   // The limits of a request: the config's, overridden by the body's "acceptance" (400 if bad).
   std::optional<web::Reply> request_acceptance(const nlohmann::json& body,
                                                report::AcceptanceLimits& limits) const;

@@ -425,7 +425,8 @@ TEST(DaemonUnits, DetectedMotionCalLinesUnderUnitsCountsAreRefusedWithAReason) {
 }
 
 // The 409 of a /fit in a unit the samples cannot be converted to names the option that decides
-// their unit: --input-units for ascii lines, --units for binary frames.
+// their unit: --input-units for ascii lines, --units for binary frames; for a session stored
+// in counts under an earlier run, with the daemon now in uT, no option: no restart changes it.
 TEST(DaemonUnits, UnitsUnavailableAdviceNamesTheOptionThatDecidesTheUnit) {
   {
     DaemonConfig config;
@@ -433,6 +434,8 @@ TEST(DaemonUnits, UnitsUnavailableAdviceNamesTheOptionThatDecidesTheUnit) {
     DaemonProcess daemon(config);
     start_healthy(daemon);
     ASSERT_TRUE(wait_until([&] { return daemon.status()["device"]["format"] == "ascii"; }, 20s));
+    ASSERT_EQ(daemon.post("/start").status, 201);
+    ASSERT_TRUE(wait_until([&] { return session_samples(daemon) > 0; }, 20s));
     const auto refused = daemon.post("/fit", R"({"units": "uT"})");
     EXPECT_EQ(refused.status, 409) << refused.body;
     EXPECT_EQ(refused.json()["error"]["message"],
@@ -440,13 +443,33 @@ TEST(DaemonUnits, UnitsUnavailableAdviceNamesTheOptionThatDecidesTheUnit) {
               "ascii lines, in counts by --input-units: start magcald with --input-units uT if "
               "they carry uT)");
   }
+  TempDir state("magcal-units-advice");
   PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {"--units", "counts"});
+  auto daemon = daemon_on(pty.slave_path(), {"--units", "counts"}, state.path());
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  pty.write(frames(2, 100, 11));
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 100; }, 20s));
+  const std::string id = daemon->status()["session"]["id"];
   const auto refused = daemon->post("/fit", R"({"units": "mG"})");
   EXPECT_EQ(refused.status, 409) << refused.body;
   EXPECT_EQ(refused.json()["error"]["message"],
             "the samples are stored in counts and cannot be converted to mG (start magcald with "
             "--units mG)");
+
+  daemon->send_signal(SIGTERM);
+  const auto status = daemon->wait_exit(10s);
+  ASSERT_TRUE(status);
+  ASSERT_EQ(exit_code(*status), 0) << daemon->log_text();
+  daemon = daemon_on(pty.slave_path(), {"--units", "uT"}, state.path());
+  for (const char* units : {"uT", "mG"}) {
+    SCOPED_TRACE(units);
+    const auto stored = daemon->post("/fit", json{{"units", units}}.dump());
+    EXPECT_EQ(stored.status, 409) << stored.body;
+    EXPECT_EQ(stored.json()["error"]["message"],
+              "the samples are stored in counts and cannot be converted to " + std::string(units) +
+                  " (session " + id +
+                  " was stored in counts, and no restart of magcald changes that)");
+  }
 }
 
 // The state dir's samples.csv names its unit as GET /samples does, so `magcal fit` reads it
