@@ -391,7 +391,8 @@ TEST(DeviceApi, ATextDeviceThatAnswersCommandsCountsNoBadLineAndInventsNoSample)
   do {  // the comment lines (the session's chip), then the header
     std::getline(lines, line);
   } while (line.starts_with("#"));
-  EXPECT_EQ(line, "x_uT,y_uT,z_uT");
+  // Started before the first line, the session takes its lines' unit (--input-units counts).
+  EXPECT_EQ(line, "x_counts,y_counts,z_counts");
   int i = 0;
   while (std::getline(lines, line)) {
     ++i;
