@@ -425,7 +425,8 @@ TEST(DaemonUnits, DetectedMotionCalLinesUnderUnitsCountsAreRefusedWithAReason) {
 }
 
 // The 409 of a /fit in a unit the samples cannot be converted to names the option that decides
-// their unit: --input-units for ascii lines, --units for binary frames.
+// their unit: --input-units for ascii lines, --units for binary frames; for a session stored
+// in counts under an earlier run, with the daemon now in uT, no option: no restart changes it.
 TEST(DaemonUnits, UnitsUnavailableAdviceNamesTheOptionThatDecidesTheUnit) {
   {
     DaemonConfig config;
@@ -433,6 +434,8 @@ TEST(DaemonUnits, UnitsUnavailableAdviceNamesTheOptionThatDecidesTheUnit) {
     DaemonProcess daemon(config);
     start_healthy(daemon);
     ASSERT_TRUE(wait_until([&] { return daemon.status()["device"]["format"] == "ascii"; }, 20s));
+    ASSERT_EQ(daemon.post("/start").status, 201);
+    ASSERT_TRUE(wait_until([&] { return session_samples(daemon) > 0; }, 20s));
     const auto refused = daemon.post("/fit", R"({"units": "uT"})");
     EXPECT_EQ(refused.status, 409) << refused.body;
     EXPECT_EQ(refused.json()["error"]["message"],
@@ -440,13 +443,33 @@ TEST(DaemonUnits, UnitsUnavailableAdviceNamesTheOptionThatDecidesTheUnit) {
               "ascii lines, in counts by --input-units: start magcald with --input-units uT if "
               "they carry uT)");
   }
+  TempDir state("magcal-units-advice");
   PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {"--units", "counts"});
+  auto daemon = daemon_on(pty.slave_path(), {"--units", "counts"}, state.path());
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  pty.write(frames(2, 100, 11));
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 100; }, 20s));
+  const std::string id = daemon->status()["session"]["id"];
   const auto refused = daemon->post("/fit", R"({"units": "mG"})");
   EXPECT_EQ(refused.status, 409) << refused.body;
   EXPECT_EQ(refused.json()["error"]["message"],
             "the samples are stored in counts and cannot be converted to mG (start magcald with "
             "--units mG)");
+
+  daemon->send_signal(SIGTERM);
+  const auto status = daemon->wait_exit(10s);
+  ASSERT_TRUE(status);
+  ASSERT_EQ(exit_code(*status), 0) << daemon->log_text();
+  daemon = daemon_on(pty.slave_path(), {"--units", "uT"}, state.path());
+  for (const char* units : {"uT", "mG"}) {
+    SCOPED_TRACE(units);
+    const auto stored = daemon->post("/fit", json{{"units", units}}.dump());
+    EXPECT_EQ(stored.status, 409) << stored.body;
+    EXPECT_EQ(stored.json()["error"]["message"],
+              "the samples are stored in counts and cannot be converted to " + std::string(units) +
+                  " (session " + id +
+                  " was stored in counts, and no restart of magcald changes that)");
+  }
 }
 
 // The state dir's samples.csv names its unit as GET /samples does, so `magcal fit` reads it
@@ -661,4 +684,145 @@ TEST(DaemonUnits, TheSamplesChipLineSaysWhetherTheDeviceIdentifiedTheChip) {
       EXPECT_EQ(told.err, "") << "--driver settles it";
     }
   }
+}
+
+namespace {
+
+// `count` ascii lines of raw counts on an ellipsoid (radii ~500 counts, off centre), as a
+// sketch printing register values does.
+std::string count_lines(int count) {
+  std::string text;
+  for (int i = 0; i < count; ++i) {
+    const double u = -1 + 2.0 * (i + 0.5) / count;  // a spiral over the sphere
+    const double phi = 2.39996 * i;                 // golden angle, radians
+    const double s = std::sqrt(1 - u * u);
+    text += std::to_string(static_cast<int>(500 * s * std::cos(phi) + 100)) + "," +
+            std::to_string(static_cast<int>(450 * s * std::sin(phi) - 50)) + "," +
+            std::to_string(static_cast<int>(520 * u + 30)) + "\n";
+  }
+  return text;
+}
+
+// What a session's units look like from outside: the session object, /samples' header, the
+// state dir's samples.csv header and an unasked /fit.
+void expect_session_in_counts(DaemonProcess& daemon, const std::string& id) {
+  EXPECT_EQ(daemon.get("/sessions/" + id).json()["units"], "counts");
+  const std::string samples = daemon.get("/samples").body;
+  EXPECT_NE(samples.find("\nx_counts,y_counts,z_counts\n"), std::string::npos)
+      << samples.substr(0, 60);
+  const std::string file = read_text(daemon.state_dir() / "sessions" / id / "samples.csv");
+  EXPECT_EQ(file.rfind("x_counts,y_counts,z_counts\n", 0), 0u) << file.substr(0, 40);
+  const auto fitted = daemon.post("/fit");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  EXPECT_EQ(fitted.json()["units"], "counts");
+  // The lines' own radius (~490 counts), not those counts read as uT and converted.
+  const double radius = fitted.json()["calibration"]["field_radius"].get<double>();
+  EXPECT_GT(radius, 400);
+  EXPECT_LT(radius, 600);
+}
+
+}  // namespace
+
+// Under --format auto the unit is known at the first line: a session started before it (then
+// in --units' uT) takes the unit of its first samples, ascii counts, everywhere it is named,
+// also after a restart.
+TEST(DaemonUnits, ASessionStartedBeforeTheFirstLineTakesTheUnitOfItsSamples) {
+  TempDir state("magcal-units-early-start");
+  PtyPair pty;
+  DaemonConfig config;
+  config.args = {"--device", pty.slave_path()};  // --format auto, --input-units counts, --units uT
+  config.state_dir = state.path();
+  auto daemon = std::make_unique<DaemonProcess>(config);
+  start_healthy(*daemon);
+  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  const auto file = state.path() / "sessions" / id / "samples.csv";
+  // Opened at the start with the unit then expected.
+  ASSERT_TRUE(wait_until([&] { return std::filesystem::exists(file); }, 10s));
+  EXPECT_EQ(read_text(file).rfind("x_uT,y_uT,z_uT\n", 0), 0u);
+  pty.write(count_lines(600));
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 20s));
+  EXPECT_EQ(daemon->status()["device"]["format"], "ascii");
+  EXPECT_EQ(daemon->status()["session"]["units"], "counts");
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_TRUE(wait_until(
+      [&] {
+        const std::string lines = read_text(file);
+        return std::count(lines.begin(), lines.end(), '\n') == 601;
+      },
+      10s));
+  expect_session_in_counts(*daemon, id);
+  EXPECT_TRUE(daemon->status()["storage"]["rewritten"].empty()) << "no damage to report";
+
+  daemon->send_signal(SIGTERM);
+  const auto status = daemon->wait_exit(10s);
+  ASSERT_TRUE(status);
+  ASSERT_EQ(exit_code(*status), 0) << daemon->log_text();
+  daemon = std::make_unique<DaemonProcess>(config);
+  start_healthy(*daemon);
+  EXPECT_EQ(session_samples(*daemon), 600u);
+  expect_session_in_counts(*daemon, id);
+}
+
+// A binary QMC5883L bridge unplugged and a text device (counts) plugged in at the same path:
+// what the daemon knew of the first is not said of the second. The session collecting across
+// the swap stops rather than mix uT and counts, and the next session names the configured chip
+// and the counts of its samples.
+TEST(DaemonUnits, ADeviceSwappedAtTheSamePathIsNotTakenForTheOldOne) {
+  TempDir dir("magcal-units-swap");
+  const auto link = dir.path() / "bridge";
+  auto pty = std::make_unique<PtyPair>();
+  std::filesystem::create_symlink(pty->slave_path(), link);
+  DaemonConfig config;
+  config.args = {"--device", link.string(), "--reconnect-max", "0.2"};  // --format auto
+  DaemonProcess daemon(config);
+  start_healthy(daemon);
+  ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 10s)) << daemon.log_text();
+  magcal::sim::SimOptions qmc;
+  qmc.chip = magcal::protocol::Chip::qmc5883l;
+  qmc.gain_code = 0;
+  qmc.rate_hz = 0;
+  Bridge bridge(qmc);
+  bridge.send(*pty, 10);
+  ASSERT_TRUE(wait_until([&] { return daemon.status()["device"]["chip"] == "qmc5883l"; }, 10s));
+  const auto first = daemon.post("/start");
+  ASSERT_EQ(first.status, 201) << first.body;
+  EXPECT_EQ(first.json()["chip"], "qmc5883l");
+  EXPECT_EQ(first.json()["units"], "uT");
+  bridge.send(*pty, 100);
+  ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 100; }, 10s));
+
+  // The swap, as udev does it: the link goes with the tty, and comes back with the new one.
+  std::filesystem::remove(link);
+  pty->close_master();
+  ASSERT_TRUE(wait_until([&] { return !connected(daemon); }, 5s));
+  pty = std::make_unique<PtyPair>();
+  std::filesystem::create_symlink(pty->slave_path(), link);
+  ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 5s)) << daemon.log_text();
+  json device = daemon.status()["device"];
+  EXPECT_EQ(device["format"], "auto") << device.dump();    // detected anew
+  EXPECT_EQ(device["chip"], "hmc5883l") << device.dump();  // --chip's: nothing names one yet
+
+  pty->write(count_lines(20));
+  ASSERT_TRUE(wait_until([&] { return daemon.status()["session"]["state"] == "stopped"; }, 10s));
+  json session = daemon.status()["session"];
+  EXPECT_EQ(session["stop_reason"], "units_changed") << session.dump();
+  EXPECT_EQ(session["samples"], 100) << "no counts among its uT samples";
+  EXPECT_EQ(session["units"], "uT");
+  EXPECT_NE(daemon.log_text().find("samples in counts arrived after 100 in uT"), std::string::npos)
+      << daemon.log_text();
+
+  const auto second = daemon.post("/start");
+  ASSERT_EQ(second.status, 201) << second.body;
+  EXPECT_EQ(second.json()["chip"], "hmc5883l");
+  EXPECT_EQ(second.json()["chip_source"], "configured");
+  pty->write(count_lines(50));
+  ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 50; }, 10s));
+  session = daemon.status()["session"];
+  EXPECT_EQ(session["units"], "counts") << session.dump();
+  EXPECT_EQ(session["chip"], "hmc5883l") << session.dump();
+  EXPECT_EQ(session["chip_source"], "configured") << session.dump();
+  EXPECT_EQ(daemon.status()["device"]["format"], "ascii");
 }
