@@ -187,9 +187,14 @@ std::optional<Reply> DaemonService::fit_units(const std::string& session_id, Uni
   const std::string wanted = to_string(*requested);
   std::string advice;
   if (stored != device_.sample_units()) {
-    // Stored under another run or device: no option of this daemon changes a stored session.
-    advice = "session " + session_id + " was stored in " + to_string(stored) +
-             ", and no restart of magcald changes that";
+    // Stored under another run or device, or the device is away (its format unknown): which
+    // option made the unit is not known here, and none changes a stored session.
+    advice = "session " + session_id + " was stored in " + to_string(stored) + " (" +
+             protocol::units_option(protocol::Format::ascii) + " for ascii lines, " +
+             protocol::units_option(protocol::Format::binary) +
+             " for frames, when it was recorded), which no restart changes; a session recorded "
+             "with that option set to " +
+             wanted + " can be";
   } else {
     // The option output_units follows for this format: --units for frames, --input-units for
     // ascii lines, which only the user can say the unit of.

@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
+#include <map>
 #include <memory>
 #include <string>
 #include <string_view>
@@ -806,15 +807,7 @@ class SampleFileReader {
                  std::to_string(file_.sample_count - file_.microtesla_samples) +
                  " data lines of another form, whose unit is not known: one fit needs one unit");
     }
-    // One form per file, as for Raw: lines: columns chosen for the data lines say nothing of
-    // the labelled ones, and two forms in one capture are two sources more likely than one.
-    if (file_.labelled_samples > 0 && file_.labelled_samples != file_.sample_count) {
-      throw SampleFileError(0, "the file mixes " + std::to_string(file_.labelled_samples) +
-                                   " lines with axis labels (from line " +
-                                   std::to_string(first_labelled_line_) + ") with " +
-                                   std::to_string(file_.sample_count - file_.labelled_samples) +
-                                   " data lines of another form: one fit reads one form");
-    }
+    check_labelled_forms();
     if (file_.microtesla_samples > 0) {
       file_.unit = Unit::microtesla;
       file_.unit_source = "MotionCal Raw: lines carry 0.1 uT, read in uT";
@@ -837,25 +830,62 @@ class SampleFileReader {
                                 " names its axes with labels, as every line of its form does: "
                                 "--columns chooses fields of unlabelled lines; leave it out");
     }
-    // A sketch printing "Acc: 1, 2, 3" and "Mag: 4, 5, 6" sends two sensors' samples, which
-    // one fit must not take as one sensor's (an error even with skip_bad: no line is bad).
-    if (first_labelled_line_ != 0 && tag != first_labelled_tag_) {
-      const auto named = [](std::string_view t) {
-        return t.empty() ? std::string("no tag") : "the tag '" + std::string(t) + ":'";
-      };
-      throw SampleFileError(
-          line_number, "line " + std::to_string(line_number) + " has " + named(tag) + " and line " +
-                           std::to_string(first_labelled_line_) + " " + named(first_labelled_tag_) +
-                           ": labelled lines of two records are likely two "
-                           "sensors; keep one record's lines (grep)");
-    }
     state_ = ReaderState::expecting_data;
     if (first_labelled_line_ == 0) {
       first_labelled_line_ = line_number;
-      first_labelled_tag_ = tag;
+      samples_before_labelled_ = file_.samples.size() + file_.sample_count + chunk_.size();
     }
+    TagCount& count = labelled_tags_[std::string(tag)];
+    if (count.lines++ == 0) count.first_line = line_number;
     ++file_.labelled_samples;
     keep(Eigen::Vector3d(xyz[0], xyz[1], xyz[2]));
+  }
+
+  // One form per file, as for Raw: lines: columns chosen for the data lines say nothing of the
+  // labelled ones, and two forms in one capture, or two tags ("Acc: 1, 2, 3" and "Mag: 4, 5,
+  // 6"), are two sources (two sensors) more likely than one. But `cat /dev/ttyUSB0 > cap.txt`
+  // starts mid-line: one line of another form or tag ("ag: 1, 2, 3", "2, 3") is a torn first
+  // line, kept (the fit's outlier rounds take a torn number) with a warning.
+  void check_labelled_forms() {
+    if (file_.labelled_samples == 0) return;
+    const std::size_t others = file_.sample_count - file_.labelled_samples;
+    const std::string labelled = std::to_string(file_.labelled_samples) +
+                                 " lines with axis labels (from line " +
+                                 std::to_string(first_labelled_line_) + ")";
+    if (others > 1)
+      throw SampleFileError(0, "the file mixes " + labelled + " with " + std::to_string(others) +
+                                   " data lines of another form: one fit reads one form");
+    // Torn only as the file's first line: a header before it makes it a line of another form.
+    const bool first_line_is_data = !file_.header.has_value();
+    if (others == 1 && (samples_before_labelled_ != 1 || !first_line_is_data))
+      throw SampleFileError(0, "the file mixes " + labelled +
+                                   " with a data line of another form: one fit reads one form");
+    if (others == 1)
+      file_.warnings.push_back("one data line without labels among " + labelled +
+                               ": taken as a torn first line");
+    if (labelled_tags_.size() < 2) return;
+    const auto most = std::max_element(
+        labelled_tags_.begin(), labelled_tags_.end(),
+        [](const auto& a, const auto& b) { return a.second.lines < b.second.lines; });
+    const auto named = [](const std::string& t) {
+      return t.empty() ? std::string("no tag") : "the tag '" + t + ":'";
+    };
+    for (const auto& [tag, count] : labelled_tags_) {
+      if (tag == most->first) continue;
+      const std::string where = "line " + std::to_string(count.first_line) + " has " + named(tag) +
+                                " and " + std::to_string(most->second.lines) +
+                                " lines (from line " + std::to_string(most->second.first_line) +
+                                ") " + named(most->first);
+      const bool torn_first = labelled_tags_.size() == 2 && count.lines == 1 &&
+                              count.first_line == first_labelled_line_ &&
+                              samples_before_labelled_ == 0 && first_line_is_data;
+      if (!torn_first)
+        throw SampleFileError(count.first_line,
+                              where +
+                                  ": labelled lines of two records are likely two sensors; "
+                                  "keep one record's lines (grep)");
+      file_.warnings.push_back(where + ": taken as a torn first line");
+    }
   }
 
   // "# chip: qmc5883l" (chip_comment_line); other comments say nothing. Files joined together
@@ -1249,9 +1279,13 @@ class SampleFileReader {
   std::size_t field_count_ = 0;          // fields of the first data line; 0 before it
   std::size_t first_data_line_ = 0;      // its line number
   std::size_t first_labelled_line_ = 0;  // the first labelled sample's line number, or 0
-  std::string first_labelled_tag_;       // its record tag ("Mag", "X"), empty for none
-  bool semicolon_separated_ = false;     // fields separated by ';', commas decimal commas
-  std::string semicolon_line_;           // the current line of such a file, as read
+  struct TagCount {
+    std::size_t lines = 0, first_line = 0;
+  };
+  std::map<std::string, TagCount> labelled_tags_;  // by record tag ("Mag", "X"; "" for none)
+  std::size_t samples_before_labelled_ = 0;        // samples kept before the first labelled one
+  bool semicolon_separated_ = false;               // fields separated by ';', commas decimal commas
+  std::string semicolon_line_;                     // the current line of such a file, as read
 };
 
 }  // namespace

@@ -96,7 +96,10 @@ Reading field_ut(const json& result) {
 // serves fits to a unit sphere and to `field` 48 alike.
 Reading of_target_field(const json& result, const Reading& value) {
   if (!value.value) return value;
-  const Reading target = number_at(result, {"calibration", "target_field"});
+  // A calibration without target_field is read as the unit sphere's (calibration_from_json).
+  const json* given = find(result, {"calibration", "target_field"});
+  const Reading target =
+      given != nullptr ? number_at(result, {"calibration", "target_field"}) : Reading{1.0, {}};
   if (!target.value || *target.value <= 0) return {std::nullopt, "not in the result"};
   return {*value.value / *target.value, {}};
 }

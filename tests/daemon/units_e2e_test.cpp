@@ -468,7 +468,10 @@ TEST(DaemonUnits, UnitsUnavailableAdviceNamesTheOptionThatDecidesTheUnit) {
     EXPECT_EQ(stored.json()["error"]["message"],
               "the samples are stored in counts and cannot be converted to " + std::string(units) +
                   " (session " + id +
-                  " was stored in counts, and no restart of magcald changes that)");
+                  " was stored in counts (--input-units for ascii lines, --units for frames, "
+                  "when it was recorded), which no restart changes; a session recorded with that "
+                  "option set to " +
+                  units + " can be)");
   }
 }
 

@@ -886,13 +886,14 @@ TEST(SampleFile, ReadsLinesWithAxisLabelsAsTheAsciiDecoderDoes) {
 // is --columns with labelled lines, both even with skip_bad.
 TEST(SampleFile, LabelledLinesMixedWithDataLinesOrWithColumnsAreRefused) {
   for (const bool skip_bad : {false, true}) {
-    for (const std::string text : {"1 2 3\nX: 4 Y: 5 Z: 6\n", "X: 4 Y: 5 Z: 6\n1,2,3\n"}) {
+    for (const std::string text :
+         {"X: 4 Y: 5 Z: 6\n1,2,3\n", "1 2 3\n4 5 6\nX: 4 Y: 5 Z: 6\nX: 7 Y: 8 Z: 9\n"}) {
       SCOPED_TRACE(text);
       try {
         read(text, {}, skip_bad);
         FAIL() << "read a mixed file";
       } catch (const SampleFileError& error) {
-        EXPECT_NE(std::string(error.what()).find("mixes 1 lines with axis labels"),
+        EXPECT_NE(std::string(error.what()).find("lines with axis labels (from line"),
                   std::string::npos)
             << error.what();
       }
@@ -916,12 +917,25 @@ TEST(SampleFile, LabelledLinesOfTwoRecordsAreRefusedAsTwoSensors) {
       FAIL() << "read two records as one sensor";
     } catch (const SampleFileError& error) {
       EXPECT_EQ(error.line(), 2U);
-      EXPECT_NE(std::string(error.what()).find("the tag 'Acc:' and line 1 the tag 'Mag:'"),
+      EXPECT_NE(std::string(error.what())
+                    .find("line 2 has the tag 'Acc:' and 2 lines (from line 1) the tag 'Mag:'"),
                 std::string::npos)
           << error.what();
     }
   }
   EXPECT_EQ(read("Mag: 1, 2, 3\nMag: 4, 5, 6\n").samples.size(), 2U);
+}
+
+// `cat /dev/ttyUSB0 > cap.txt` starts mid-line: a torn first line, of another tag or without
+// its label, is kept with a warning, not taken for a second sensor or form.
+TEST(SampleFile, ATornFirstLineOfALabelledCaptureIsKeptWithAWarning) {
+  for (const std::string first : {"ag: -163, 64, 1\n", "-163, 64, 1\n"}) {
+    SCOPED_TRACE(first);
+    const SampleFile file = read(first + "Mag: 4, 5, 6\nMag: 7, 8, 9\n");
+    EXPECT_EQ(file.samples.size(), 3U);
+    ASSERT_EQ(file.warnings.size(), 1U);
+    EXPECT_NE(file.warnings[0].find("torn first line"), std::string::npos) << file.warnings[0];
+  }
 }
 
 // Raw: lines are 0.1 uT, plain lines of no known unit: one fit cannot take both.

@@ -316,8 +316,9 @@ TEST_F(FitCommand, ALabelledCaptureWithABannerFitsAndOneMixedWithDataLinesIsRefu
   const RunResult mixed =
       run({write_file("mixed.txt", "mx,my,mz\n-163,64,1\n" + capture).string()});
   EXPECT_EQ(mixed.exit_status, 2);
-  EXPECT_NE(mixed.err.find("mixes 347 lines with axis labels (from line 3) with 1 data lines"),
-            std::string::npos)
+  EXPECT_NE(
+      mixed.err.find("mixes 347 lines with axis labels (from line 3) with a data line of another"),
+      std::string::npos)
       << mixed.err;
 }
 

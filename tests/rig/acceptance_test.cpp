@@ -282,3 +282,14 @@ TEST(Acceptance, AFieldMismatchFailsEveryVerificationAndNamesTheReason) {
   EXPECT_EQ(check(clean, "field_mismatch"), nullptr);
   EXPECT_TRUE(evaluate_acceptance(result(0.01, 0.9), {})["pass"]);
 }
+
+// A calibration without target_field (a hand-made one, another tool's) is the unit sphere's, as
+// calibration_from_json reads it: its sphere checks are judged, not failed as missing.
+TEST(Acceptance, SphereChecksOfACalibrationWithoutTargetFieldAreOfTheUnitSphere) {
+  json r = result(0.015, 0.95);
+  r["calibration"].erase("target_field");
+  const json a = evaluate_acceptance(r, magcal::report::parse_acceptance_list(
+                                            "radius_std_max=0.02,radius_min=0.98,radius_max=1.02"));
+  EXPECT_TRUE(a["pass"]) << a.dump(2);
+  EXPECT_DOUBLE_EQ((*check(a, "radius_min"))["value"].get<double>(), 1.01);
+}

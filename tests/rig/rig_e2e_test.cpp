@@ -651,6 +651,21 @@ std::string wait_for_new_session(const DaemonProcess& daemon, std::vector<std::s
   seen.push_back(id);
   return id;
 }
+
+// Plays the bridge: sends `bridge`'s frames, fifty at a time, until session `id` has stopped
+// (at its coverage target); false on timeout.
+bool turn_until_stopped(const DaemonProcess& daemon, Bridge& bridge, PtyPair& pty,
+                        const std::string& id) {
+  return wait_until(
+      [&] {
+        const json session = daemon.status().value("session", json());
+        if (session.value("id", "") == id && session.value("state", "") != "collecting")
+          return true;
+        bridge.send(pty, 50);
+        return false;
+      },
+      60s);
+}
 }  // namespace
 
 // Only the run's own ends (its coverage target, its --timeout) complete a rotation: a session
@@ -694,21 +709,9 @@ TEST_F(Rig, MagcalRunVerifiesItsOwnFitNotOneAnotherClientMadeMeanwhile) {
   const pid_t pid = spawn(
       rig_run(*daemon, {"--verify", "--until-coverage", "0.8", "--timeout", "600", "--quiet"}),
       dir_.path());
-  // Sends frames, fifty at a time, until session `id` has stopped (at its coverage target).
-  const auto turn_until_stopped = [&](const std::string& id) {
-    return wait_until(
-        [&] {
-          const json session = daemon->status().value("session", json());
-          if (session.value("id", "") == id && session.value("state", "") != "collecting")
-            return true;
-          bridge.send(pty, 50);
-          return false;
-        },
-        60s);
-  };
   std::vector<std::string> seen;
   ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
-  ASSERT_TRUE(turn_until_stopped(seen.back())) << daemon->status().dump();
+  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, pty, seen.back())) << daemon->status().dump();
   ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
   // Enough of the second rotation for a fit (a live fit needs 50 samples), far from its target.
   constexpr std::uint64_t kPartial = 100;
@@ -723,7 +726,7 @@ TEST_F(Rig, MagcalRunVerifiesItsOwnFitNotOneAnotherClientMadeMeanwhile) {
   ASSERT_TRUE(during.is_object());
   ASSERT_EQ(during.value("id", ""), seen.back());
   ASSERT_EQ(during.value("state", ""), "collecting") << during.dump();
-  ASSERT_TRUE(turn_until_stopped(seen.back())) << daemon->status().dump();
+  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, pty, seen.back())) << daemon->status().dump();
   const RunResult r = finish(pid, dir_.path());
   const json reply = json::parse(r.out);
   EXPECT_EQ(reply["calibration_source"]["session_id"], seen.front()) << r.out;
@@ -997,23 +1000,11 @@ TEST_F(Rig, MagcalRunVerifyFailsAFieldMismatchEvenWithoutLimits) {
   const pid_t pid = spawn(
       rig_run(*daemon, {"--verify", "--until-coverage", "0.8", "--timeout", "600", "--quiet"}),
       dir_.path());
-  // Sends `bridge`'s frames, fifty at a time, until session `id` has stopped at its target.
-  const auto turn_until_stopped = [&](Bridge& bridge, const std::string& id) {
-    return wait_until(
-        [&] {
-          const json session = daemon->status().value("session", json());
-          if (session.value("id", "") == id && session.value("state", "") != "collecting")
-            return true;
-          bridge.send(pty, 50);
-          return false;
-        },
-        60s);
-  };
   std::vector<std::string> seen;
   ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
-  ASSERT_TRUE(turn_until_stopped(unit, seen.back())) << daemon->status().dump();
+  ASSERT_TRUE(turn_until_stopped(*daemon, unit, pty, seen.back())) << daemon->status().dump();
   ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
-  ASSERT_TRUE(turn_until_stopped(weak, seen.back())) << daemon->status().dump();
+  ASSERT_TRUE(turn_until_stopped(*daemon, weak, pty, seen.back())) << daemon->status().dump();
   const RunResult r = finish(pid, dir_.path());
   EXPECT_EQ(r.exit_code, 3) << r.err;
   EXPECT_NE(r.err.find("acceptance failed: field_mismatch"), std::string::npos) << r.err;

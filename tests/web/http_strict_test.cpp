@@ -192,7 +192,7 @@ TEST_F(HttpStrictTest, AQueryParameterGivenTwiceIsRefused) {
     EXPECT_NE(reply.body.find("given more than once"), std::string::npos) << reply.body;
   }
   RawConnection once(server.port());
-  once.send("GET /result?format=c&driver=qmc5883l HTTP/1.1\r\nHost: " + host +
+  once.send("GET /result?format=px4&driver=qmc5883l HTTP/1.1\r\nHost: " + host +
             "\r\nConnection: close\r\n\r\n");
   EXPECT_EQ(once.read_reply().status, 200);
 }
