@@ -191,8 +191,8 @@ class DeviceReader {
   std::optional<std::string> error_;
   protocol::DecoderCounters base_counters_;     // sum over finished connections
   protocol::DecoderCounters current_counters_;  // this connection's decoder
-  protocol::Format detected_format_;          // this connection's (--format's before detection)
-  std::optional<protocol::Chip> frame_chip_;  // chip id of this connection's last binary frame
+  protocol::Format detected_format_;            // this connection's (--format's before detection)
+  std::optional<protocol::Chip> frame_chip_;    // chip id of this connection's last binary frame
   SensorState sensor_ = SensorState::unknown;
   std::optional<protocol::BridgeIdentity> identity_;
   bool commands_unanswered_ = false;
