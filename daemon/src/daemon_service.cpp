@@ -132,13 +132,6 @@ Reply DaemonService::stop_session() {
   return json_reply(200, std::move(*session));
 }
 
-// The unit a session's samples are stored in: its own, recorded at its start (a restart under
-// another --units keeps it), or the device's for a session older than that record.
-Unit DaemonService::stored_unit_of(const FitSnapshot& snapshot) const {
-  if (const auto unit = parse_unit(snapshot.units); unit && *unit != Unit::unknown) return *unit;
-  return device_.sample_units();
-}
-
 std::optional<Reply> DaemonService::fit_request(const json& body, fit::FitOptions& options,
                                                 std::optional<Unit>& units) const {
   if (body.is_null()) return std::nullopt;
@@ -220,7 +213,7 @@ Reply DaemonService::fit(const json& body) {
   auto snapshot = store_.snapshot();
   if (!snapshot)
     return error_reply(409, "NO_SESSION", "there is no session to fit; POST /start first");
-  const Unit stored_units = stored_unit_of(*snapshot);
+  const Unit stored_units = snapshot->unit_or(device_.sample_units());
   if (auto error = fit_units(snapshot->session_id, stored_units, requested_units, options.units))
     return *error;
   std::optional<report::StoredPrior> prior;
@@ -317,7 +310,7 @@ Reply DaemonService::verify(const json& body) {
     if (!snapshot)
       return error_reply(409, "NO_SESSION", "there is no session to verify; POST /start first");
   }
-  if (auto error = match_units(stored, snapshot->session_id, snapshot->samples)) return *error;
+  if (auto error = match_units(stored, *snapshot)) return *error;
   const fit::VerificationOutcome outcome = fit::verify_calibration(
       snapshot->samples, calibration.K, calibration.b, calibration.target_field);
   if (!outcome.ok()) return json_reply(422, report::verification_refusal_to_json(*outcome.refusal));

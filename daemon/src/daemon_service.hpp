@@ -70,7 +70,6 @@ class DaemonService final : public web::Service {
   // A /fit body's model, form and field into `options`, its units into `units` (400 if bad).
   std::optional<web::Reply> fit_request(const nlohmann::json& body, fit::FitOptions& options,
                                         std::optional<Unit>& units) const;
-  Unit stored_unit_of(const FitSnapshot& snapshot) const;
   // The unit to fit samples stored in `stored` in: the requested one (409 UNITS_UNAVAILABLE if
   // no factor leads there; its advice names an option only when the stored unit is the daemon's
   // own, not for session `session_id` stored in another), else the daemon's, else the stored one.
@@ -96,8 +95,7 @@ class DaemonService final : public web::Service {
                                           std::string& source_session);
   // Converts a session's samples to the unit of the calibration to apply (`result`'s "units");
   // 422 UNITS_MISMATCH when no factor relates the two (counts and a physical unit).
-  std::optional<web::Reply> match_units(const nlohmann::json& result, const std::string& session_id,
-                                        std::vector<Eigen::Vector3d>& samples);
+  std::optional<web::Reply> match_units(const nlohmann::json& result, FitSnapshot& snapshot) const;
   // Hands a stored fit or verification (`document`, as the reply gives it) to the hook, with
   // its kind and result_seq, as on-result/<result_seq>.json.
   void hand_to_hook(const nlohmann::json& document, const char* kind, std::uint64_t result_seq);

@@ -54,18 +54,13 @@ std::optional<Reply> DaemonService::request_prior(const json& body, Unit units,
   return std::nullopt;
 }
 
-std::optional<Reply> DaemonService::match_units(const json& result, const std::string& session_id,
-                                                std::vector<Eigen::Vector3d>& samples) {
-  const auto session = store_.session_json(session_id);
-  std::optional<Unit> from;
-  if (session && session->contains("units") && (*session)["units"].is_string())
-    from = parse_unit((*session)["units"].get<std::string>());
-  if (!from || *from == Unit::unknown) from = device_.sample_units();
+std::optional<Reply> DaemonService::match_units(const json& result, FitSnapshot& snapshot) const {
+  const Unit from = snapshot.unit_or(device_.sample_units());
   std::optional<Unit> to;
   if (result.contains("units") && result["units"].is_string())
     to = parse_unit(result["units"].get<std::string>());
-  if (!to || *to == Unit::unknown || *to == *from) return std::nullopt;
-  return convert_samples(samples, *from, *to, session_id);
+  if (!to || *to == Unit::unknown || *to == from) return std::nullopt;
+  return convert_samples(snapshot.samples, from, *to, snapshot.session_id);
 }
 
 std::optional<Reply> convert_samples(std::vector<Eigen::Vector3d>& samples, Unit from, Unit to,

@@ -6,7 +6,6 @@
 #include "log.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/report/report.hpp"
-#include "magcal/units.hpp"
 #include "utc_time.hpp"
 
 namespace magcal::daemon {
@@ -67,9 +66,7 @@ nlohmann::json LiveFit::fit_once() {
   fitted_samples_ = snapshot->samples.size();
 
   fit::FitOptions options;  // the defaults of POST /fit: auto model, symmetric, unit sphere
-  // The session's unit (its samples'), the device's for a session older than that record.
-  const auto stored = parse_unit(snapshot->units);
-  options.units = stored && *stored != Unit::unknown ? *stored : device_.sample_units();
+  options.units = snapshot->unit_or(device_.sample_units());
   const auto started = std::chrono::steady_clock::now();
   const fit::FitOutcome outcome = fit::fit_calibration(snapshot->samples, options);
   const double elapsed_ms =

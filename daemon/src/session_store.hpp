@@ -32,6 +32,7 @@
 #include <nlohmann/json.hpp>
 
 #include "magcal/protocol/decoder.hpp"
+#include "magcal/units.hpp"
 #include "sample_chunks.hpp"
 #include "session.hpp"
 #include "state_dir.hpp"
@@ -53,6 +54,13 @@ struct FitSnapshot {
   std::string session_id;
   std::vector<Eigen::Vector3d> samples;  // in `units`
   std::string chip, units;  // the session's, from its start; empty for sessions older than that
+
+  // The unit `samples` are in: the recorded one (a restart under another --units keeps it), or
+  // `device`, the device's, for a session older than that record.
+  Unit unit_or(Unit device) const {
+    const auto recorded = parse_unit(units);
+    return recorded && *recorded != Unit::unknown ? *recorded : device;
+  }
 };
 
 // Figures for /metrics.
