@@ -31,6 +31,17 @@ const json* check(const json& acceptance, const std::string& name) {
   return nullptr;
 }
 
+// What `call` throws as an AcceptanceError, or "(no error)".
+template <typename Call>
+std::string message(Call&& call) {
+  try {
+    call();
+  } catch (const AcceptanceError& error) {
+    return std::string(error.what());
+  }
+  return std::string("(no error)");
+}
+
 }  // namespace
 
 TEST(Acceptance, NoLimitsPassWithNoChecks) {
@@ -159,14 +170,6 @@ TEST(Acceptance, RequestJsonOverridesKeyByKeyAndNullClears) {
 }
 
 TEST(Acceptance, BadKeysAndValuesAreErrorsThatNameThem) {
-  auto message = [](auto&& call) {
-    try {
-      call();
-    } catch (const AcceptanceError& error) {
-      return std::string(error.what());
-    }
-    return std::string("(no error)");
-  };
   EXPECT_NE(message([] { magcal::report::parse_acceptance_list("coverage=0.9"); }).find("coverage"),
             std::string::npos);
   EXPECT_NE(
@@ -187,14 +190,6 @@ TEST(Acceptance, BadKeysAndValuesAreErrorsThatNameThem) {
 }
 
 TEST(Acceptance, LimitsNoUnitCouldPassAndKeysGivenTwiceAreRefusedByEveryParser) {
-  auto message = [](auto&& call) {
-    try {
-      call();
-    } catch (const AcceptanceError& error) {
-      return std::string(error.what());
-    }
-    return std::string("(no error)");
-  };
   using magcal::report::merge_acceptance_json;
   using magcal::report::parse_acceptance_list;
   using magcal::report::parse_acceptance_text;
