@@ -46,6 +46,14 @@ constexpr EnumName<LogLevel> kLogLevelNames[] = {{LogLevel::error, "error"},
 constexpr int kBaudRates[] = {1200,   2400,   4800,   9600,   19200,  38400,  57600,
                               115200, 230400, 460800, 500000, 576000, 921600, 1000000};
 
+// The value of --units and --input-units: a unit of the table but unknown.
+protocol::Units unit_value(const std::string& v) {
+  const auto units = protocol::parse_units(v);
+  if (!units || *units == protocol::Units::unknown)
+    throw std::invalid_argument("expected one of " + unit_names());
+  return *units;
+}
+
 template <auto Member>
 bool same_as(const Options& a, const Options& b) {
   return a.*Member == b.*Member;
@@ -112,21 +120,11 @@ const std::vector<DaemonOption>& option_table() {
       {{{"units", "U", "uT",
          "unit samples are stored and fitted in: uT, gauss, mG, or counts (binary frames are "
          "converted by their own gain; MotionCal lines are 0.1 uT, never counts)"},
-        [](Options& o, const std::string& v) {
-          const auto units = protocol::parse_units(v);
-          if (!units || *units == protocol::Units::unknown)
-            throw std::invalid_argument("expected one of " + unit_names());
-          o.units = *units;
-        }},
+        [](Options& o, const std::string& v) { o.units = unit_value(v); }},
        OnReload::restart,
        same_as<&Options::units>},
       {{{"input-units", "U", "counts", "what ascii lines carry: counts, uT, gauss or mG"},
-        [](Options& o, const std::string& v) {
-          const auto units = protocol::parse_units(v);
-          if (!units || *units == protocol::Units::unknown)
-            throw std::invalid_argument("expected one of " + unit_names());
-          o.input_units = *units;
-        }},
+        [](Options& o, const std::string& v) { o.input_units = unit_value(v); }},
        OnReload::restart,
        same_as<&Options::input_units>},
       {{{"listen", "HOST:PORT", "127.0.0.1:8750",
