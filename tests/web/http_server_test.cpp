@@ -173,6 +173,13 @@ TEST_F(HttpServerTest, BadBodiesAreRefusedBeforeTheService) {
   const int port = server.port();
   expect_json_error(http(port, "POST", "/start", "{\"label\": "), 400, "BAD_JSON");
   expect_json_error(http(port, "POST", "/fit", "not json"), 400, "BAD_JSON");
+  // A key given twice: nlohmann alone would keep the last value without a word.
+  const HttpReply twice =
+      http(port, "POST", "/fit", R"({"acceptance":{"coverage_min":0.99,"coverage_min":0.1}})");
+  expect_json_error(twice, 400, "BAD_JSON");
+  EXPECT_NE(twice.body.find("'coverage_min' twice"), std::string::npos) << twice.body;
+  expect_json_error(http(port, "POST", "/fit", R"({"model":"full","model":"offset"})"), 400,
+                    "BAD_JSON");
   expect_json_error(http(port, "POST", "/start", "[1,2,3]"), 400, "BAD_BODY");
   expect_json_error(http(port, "POST", "/start", "\"label\""), 400, "BAD_BODY");
   expect_json_error(http(port, "POST", "/start", std::string(1000, '[') + std::string(1000, ']')),
@@ -185,6 +192,12 @@ TEST_F(HttpServerTest, BadBodiesAreRefusedBeforeTheService) {
   EXPECT_EQ(
       http(port, "POST", "/start", R"({"label":"[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[["})").status,
       201);
+  // The same key in two objects, or a key's name as a value, is not a repeat.
+  const std::string nested =
+      R"({"acceptance":{"model":"x"},"model":"full","prior":{"acceptance":{}}})";
+  EXPECT_NE(http(port, "POST", "/fit", nested).status, 400);
+  ASSERT_EQ(service.count("fit"), 1U);
+  EXPECT_EQ(service.calls().back().body, nlohmann::json::parse(nested));
 }
 
 TEST_F(HttpServerTest, UnknownPathIs404AndWrongMethodIs405WithAllow) {
