@@ -233,6 +233,33 @@ void apply(Options& options, const std::string& key, const std::string& value,
   }
 }
 
+// A config line without its comment: '#' starts one outside quotes ("a#1" keeps its '#').
+std::string without_comment(const std::string& line) {
+  char quote = 0;
+  for (std::size_t i = 0; i < line.size(); ++i) {
+    const char c = line[i];
+    if (quote != 0) {
+      if (c == quote) quote = 0;
+    } else if (c == '"' || c == '\'') {
+      quote = c;
+    } else if (c == '#') {
+      return line.substr(0, i);
+    }
+  }
+  return line;
+}
+
+// A value as written, or the text between the quotes around it: people quote values as other
+// config files take them (`device = "/dev/serial/by-id/usb-FTDI x"`), and a quote kept would
+// name a device or unit that does not exist.
+std::string unquoted(const std::string& value, const std::string& where) {
+  if (value.empty() || (value.front() != '"' && value.front() != '\'')) return value;
+  if (value.size() < 2 || value.back() != value.front())
+    throw OptionsError(where + "value " + value + " has no closing " + value.front() +
+                       " at its end");
+  return value.substr(1, value.size() - 2);
+}
+
 }  // namespace
 
 void apply_config_file(const std::string& path, Options& options) {
@@ -255,8 +282,7 @@ void apply_config_file(const std::string& path, Options& options) {
   std::map<std::string, int> set_on_line;
   for (int number = 1; std::getline(in, line); ++number) {
     const std::string where = path + ":" + std::to_string(number) + ": ";
-    const auto hash = line.find('#');
-    const std::string content = trim(hash == std::string::npos ? line : line.substr(0, hash));
+    const std::string content = trim(without_comment(line));
     if (content.empty()) continue;
     if (content.front() == '[') {
       if (content != "[acceptance]")
@@ -268,7 +294,7 @@ void apply_config_file(const std::string& path, Options& options) {
     if (equals == std::string::npos)
       throw OptionsError(where + "expected 'key = value', got '" + content + "'");
     const std::string key = trim(content.substr(0, equals));
-    const std::string value = trim(content.substr(equals + 1));
+    const std::string value = unquoted(trim(content.substr(equals + 1)), where);
     if (key == "config") throw OptionsError(where + "'config' cannot be set in a config file");
     const std::string qualified = in_acceptance ? "[acceptance] " + key : key;
     if (const auto [first, fresh] = set_on_line.emplace(qualified, number); !fresh)

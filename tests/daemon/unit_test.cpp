@@ -103,6 +103,28 @@ TEST(Options, ConfigFileAppliesAndFlagsOverride) {
   EXPECT_EQ(o.listen_host, "0.0.0.0");
 }
 
+TEST(Options, ConfigFileValuesMayBeQuoted) {
+  const TempDir dir("magcald-unit");
+  const fs::path file = dir.path / "quoted.conf";
+  write_text(file,
+             "device = \"/dev/serial/by-id/usb-FTDI x#1\"  # a path with a blank and a '#'\n"
+             "units = 'gauss'\nchip = \"qmc5883l\"\n");
+  const Options o = parse_options({"--config", file.string()});
+  EXPECT_EQ(o.device, "/dev/serial/by-id/usb-FTDI x#1");
+  EXPECT_EQ(o.units, magcal::Unit::gauss);
+  EXPECT_EQ(o.chip, magcal::protocol::Chip::qmc5883l);
+  // A quote that does not close is named, not read as part of a device's path.
+  write_text(file, "baud = 9600\ndevice = \"sim\n");
+  try {
+    parse_options({"--config", file.string()});
+    ADD_FAILURE() << "an unclosed quote was accepted";
+  } catch (const OptionsError& error) {
+    EXPECT_NE(std::string(error.what()).find(":2: value \"sim has no closing \""),
+              std::string::npos)
+        << error.what();
+  }
+}
+
 TEST(Options, ConfigFileMayStartWithAUtf8ByteOrderMark) {
   const TempDir dir("magcald-unit");
   const fs::path file = dir.path / "bom.conf";
