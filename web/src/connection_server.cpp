@@ -491,13 +491,18 @@ void ConnectionServer::accept_ready(std::vector<std::unique_ptr<Connection>>& id
   for (;;) {
     const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
     if (fd < 0) {
-      if (errno == EMFILE || errno == ENFILE || errno == ENOBUFS || errno == ENOMEM) {
+      const bool starved =
+          errno == EMFILE || errno == ENFILE || errno == ENOBUFS || errno == ENOMEM;
+      if (starved) {
         // The pending connection stays readable: stop polling the listener for a moment
         // rather than spin on it.
         accept_paused_until_ = Clock::now() + std::chrono::milliseconds(100);
+        ++counters_.accept_pauses;
       }
+      counters_.accept_paused = starved;
       return;  // EAGAIN: nothing more to accept
     }
+    counters_.accept_paused = false;
     ++counters_.accepted;
     if (static_cast<std::size_t>(std::max<std::int64_t>(counters_.open, 0)) >=
         limits_.max_connections) {

@@ -73,7 +73,10 @@ struct ConnectionCounters {
   std::atomic<std::uint64_t> header_timeout{0};    // 408 answered by the stream
   std::atomic<std::uint64_t> header_bare_lf{0};    // 400 answered by the stream
   std::atomic<std::uint64_t> idle_closed{0};       // keep-alive timeout
-  std::atomic<std::int64_t> open{0};               // gauge
+  // accept() failed for lack of descriptors or kernel memory: the listener rests 100 ms
+  std::atomic<std::uint64_t> accept_pauses{0};
+  std::atomic<bool> accept_paused{false};  // gauge: the last accept() failed so
+  std::atomic<std::int64_t> open{0};       // gauge
 };
 
 // The httplib::Stream of one connection: buffered reads with limits, writes with a timeout.

@@ -1037,6 +1037,11 @@ std::string HttpServer::Impl::http_metrics() const {
   out.sample("http_header_rejects_total", "reason=\"bare_lf\"", c.header_bare_lf.load());
   out.metric("http_idle_closed_total", "counter", "Keep-alive connections closed when idle.",
              c.idle_closed.load());
+  out.metric("http_accept_pauses_total", "counter",
+             "Accepts paused for lack of file descriptors or kernel memory.",
+             c.accept_pauses.load());
+  out.metric("http_accept_paused", "gauge", "1 while accepting is paused so.",
+             c.accept_paused.load() ? 1 : 0);
   out.metric("http_event_streams", "gauge", "Open /events streams.", active_streams.load());
   out.metric("http_bulk_replies", "gauge", "Downloads (/samples, exports) being made or written.",
              active_bulk.load());
@@ -1098,6 +1103,10 @@ void HttpServer::set_token(std::string token) {
 
 int HttpServer::port() const {
   return impl_->port;
+}
+
+std::uint64_t HttpServer::accept_pauses() const {
+  return impl_->server.counters().accept_pauses.load();
 }
 
 void HttpServer::serve() {

@@ -129,6 +129,9 @@ class HttpServer {
   // Binds the listening socket; returns the bound port. Throws std::runtime_error on failure.
   int bind();
   int port() const;  // the bound port (after bind()), else -1
+  // Accepts paused so far for lack of descriptors (magcal_http_accept_pauses_total), read in
+  // the process itself: out of descriptors, nobody can connect to ask /metrics.
+  std::uint64_t accept_pauses() const;
   // Replaces the bearer token (a reload), for requests checked from now on. Only for a server
   // made with a token; throws std::invalid_argument for an empty one. Safe from any thread.
   void set_token(std::string token);
