@@ -363,6 +363,7 @@ TEST_F(HttpAbuseTest, OutOfDescriptorsDoesNotSpinAndRecovers) {
   for ([[maybe_unused]] const auto& entry : std::filesystem::directory_iterator("/proc/self/fd")) {
     ++open_fds;
   }
+  const std::uint64_t pauses_before = server.server().accept_pauses();
   // Room for exactly two client sockets: the server's accept() then fails with EMFILE.
   rlimit tight = original;
   tight.rlim_cur = open_fds + 1;  // the directory_iterator's own fd is closed again
@@ -373,18 +374,35 @@ TEST_F(HttpAbuseTest, OutOfDescriptorsDoesNotSpinAndRecovers) {
   } catch (const std::runtime_error&) {
     // out of descriptors on the client side too: expected
   }
+  // The server shows the shortage by counting a paused accept; two more mean it rested 100 ms,
+  // tried again and paused again, twice, and the CPU spent over those rests says it idled.
+  // No ASSERT before the limit is back: returning now would close the clients out of descriptors.
+  const auto& http_server = server.server();
+  const bool paused =
+      wait_for([&] { return http_server.accept_pauses() > pauses_before; }, 10'000ms);
+  const std::uint64_t pauses_first = http_server.accept_pauses();
   const double cpu_before = cpu_seconds();
-  std::this_thread::sleep_for(1000ms);
+  const bool paused_again =
+      paused && wait_for([&] { return http_server.accept_pauses() >= pauses_first + 2; }, 10'000ms);
   const double cpu_used = cpu_seconds() - cpu_before;
+  const std::uint64_t pauses_seen = http_server.accept_pauses() - pauses_before;
   // Descriptors back before the clients go: a client's close lets the server close its end,
   // and that destructor must not run (sanitized) while the process is still out of descriptors.
   ASSERT_EQ(::setrlimit(RLIMIT_NOFILE, &original), 0);
   clients.clear();
-  std::printf("[ measured ] out of descriptors for 1 s with connections pending: %.3f s CPU\n",
-              cpu_used);
+  ASSERT_TRUE(paused) << "accept never paused: were descriptors short at the server?";
+  EXPECT_TRUE(paused_again) << "accepting stayed paused: the server never tried again";
+  std::printf(
+      "[ measured ] out of descriptors with connections pending: %llu accepts paused, "
+      "%.3f s CPU over two of the server's rests\n",
+      static_cast<unsigned long long>(pauses_seen), cpu_used);
   EXPECT_LT(cpu_used, 0.1) << "the accept loop spins when out of descriptors";
   EXPECT_TRUE(
       wait_for([&] { return http(server.port(), "GET", "/status").status == 200; }, 10'000ms));
+  // Having accepted again, the server says it is no longer paused.
+  EXPECT_EQ(metric(server.port(), "magcal_http_accept_paused"), 0);
+  EXPECT_GE(metric(server.port(), "magcal_http_accept_pauses_total"),
+            static_cast<long>(pauses_seen));
 }
 
 TEST_F(HttpAbuseTest, StopDoesNotWaitForSlowClients) {

@@ -421,6 +421,7 @@ class RunningServer {
   RunningServer& operator=(const RunningServer&) = delete;
 
   int port() const { return port_; }
+  const HttpServer& server() const { return *server_; }
   // Stops and joins; returns how long stop() took in ms.
   double stop() {
     if (!thread_.joinable()) return 0;
