@@ -397,6 +397,8 @@ TEST_F(HttpAbuseTest, OutOfDescriptorsDoesNotSpinAndRecovers) {
       "%.3f s CPU over two of the server's rests\n",
       static_cast<unsigned long long>(pauses_seen), cpu_used);
   EXPECT_LT(cpu_used, 0.1) << "the accept loop spins when out of descriptors";
+  // A server that rests pauses once per rest, about 3 by now; one that spins counts thousands.
+  EXPECT_LT(pauses_seen, 10U) << "the accept loop retries without resting";
   EXPECT_TRUE(
       wait_for([&] { return http(server.port(), "GET", "/status").status == 200; }, 10'000ms));
   // Having accepted again, the server says it is no longer paused.
