@@ -303,7 +303,7 @@ TEST_F(HttpAbuseTest, SlowReaderCannotHoldAWorker) {
         received += static_cast<std::size_t>(n);
       }
     }
-    std::this_thread::sleep_for(100ms);
+    std::this_thread::sleep_for(100ms);  // the slow reader's pace (above), not a wait
   }
   const double dropped_ms = ms_since(start);
   status_client.join();
