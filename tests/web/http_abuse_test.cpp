@@ -359,21 +359,24 @@ TEST_F(HttpAbuseTest, OutOfDescriptorsDoesNotSpinAndRecovers) {
   }
   rlimit original{};
   ASSERT_EQ(::getrlimit(RLIMIT_NOFILE, &original), 0);
-  std::size_t open_fds = 0;
-  for ([[maybe_unused]] const auto& entry : std::filesystem::directory_iterator("/proc/self/fd")) {
-    ++open_fds;
+  // Client sockets made while descriptors are plentiful and connected once none is left, so the
+  // server can accept none of them (its accept() fails with EMFILE) whatever the threads' order.
+  std::vector<int> clients;
+  for (int i = 0; i < 2; ++i) clients.push_back(::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0));
+  ASSERT_GE(*std::min_element(clients.begin(), clients.end()), 0);
+  int highest_fd = 0;
+  for (const auto& entry : std::filesystem::directory_iterator("/proc/self/fd")) {
+    highest_fd = std::max(highest_fd, std::stoi(entry.path().filename().string()));
   }
   const std::uint64_t pauses_before = server.server().accept_pauses();
-  // Room for exactly two client sockets: the server's accept() then fails with EMFILE.
   rlimit tight = original;
-  tight.rlim_cur = open_fds + 1;  // the directory_iterator's own fd is closed again
+  tight.rlim_cur = static_cast<rlim_t>(highest_fd) + 1;
   ASSERT_EQ(::setrlimit(RLIMIT_NOFILE, &tight), 0);
-  std::vector<std::unique_ptr<RawConnection>> clients;
-  try {
-    for (int i = 0; i < 4; ++i) clients.push_back(std::make_unique<RawConnection>(server.port()));
-  } catch (const std::runtime_error&) {
-    // out of descriptors on the client side too: expected
-  }
+  // Below the limit, the free numbers (the directory's own, any gap) are taken too.
+  std::vector<int> fillers;
+  for (int fd = ::dup(clients[0]); fd >= 0; fd = ::dup(clients[0])) fillers.push_back(fd);
+  bool connected = true;
+  for (const int fd : clients) connected = connect_loopback(fd, server.port()) && connected;
   // The server shows the shortage by counting a paused accept; two more mean it rested 100 ms,
   // tried again and paused again, twice, and the CPU spent over those rests says it idled.
   // No ASSERT before the limit is back: returning now would close the clients out of descriptors.
@@ -389,7 +392,9 @@ TEST_F(HttpAbuseTest, OutOfDescriptorsDoesNotSpinAndRecovers) {
   // Descriptors back before the clients go: a client's close lets the server close its end,
   // and that destructor must not run (sanitized) while the process is still out of descriptors.
   ASSERT_EQ(::setrlimit(RLIMIT_NOFILE, &original), 0);
-  clients.clear();
+  for (const int fd : fillers) ::close(fd);
+  for (const int fd : clients) ::close(fd);
+  ASSERT_TRUE(connected);
   ASSERT_TRUE(paused) << "accept never paused: were descriptors short at the server?";
   EXPECT_TRUE(paused_again) << "accepting stayed paused: the server never tried again";
   std::printf(
