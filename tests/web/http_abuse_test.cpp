@@ -375,6 +375,7 @@ TEST_F(HttpAbuseTest, OutOfDescriptorsDoesNotSpinAndRecovers) {
   // Below the limit, the free numbers (the directory's own, any gap) are taken too.
   std::vector<int> fillers;
   for (int fd = ::dup(clients[0]); fd >= 0; fd = ::dup(clients[0])) fillers.push_back(fd);
+  const auto out_since = std::chrono::steady_clock::now();  // no accept is tried before this
   bool connected = true;
   for (const int fd : clients) connected = connect_loopback(fd, server.port()) && connected;
   // The server shows the shortage by counting a paused accept; two more mean it rested 100 ms,
@@ -389,6 +390,7 @@ TEST_F(HttpAbuseTest, OutOfDescriptorsDoesNotSpinAndRecovers) {
       paused && wait_for([&] { return http_server.accept_pauses() >= pauses_first + 2; }, 10'000ms);
   const double cpu_used = cpu_seconds() - cpu_before;
   const std::uint64_t pauses_seen = http_server.accept_pauses() - pauses_before;
+  const auto out_for = std::chrono::steady_clock::now() - out_since;  // read after the count
   // Descriptors back before the clients go: a client's close lets the server close its end,
   // and that destructor must not run (sanitized) while the process is still out of descriptors.
   ASSERT_EQ(::setrlimit(RLIMIT_NOFILE, &original), 0);
@@ -402,8 +404,11 @@ TEST_F(HttpAbuseTest, OutOfDescriptorsDoesNotSpinAndRecovers) {
       "%.3f s CPU over two of the server's rests\n",
       static_cast<unsigned long long>(pauses_seen), cpu_used);
   EXPECT_LT(cpu_used, 0.1) << "the accept loop spins when out of descriptors";
-  // A server that rests pauses once per rest, about 3 by now; one that spins counts thousands.
-  EXPECT_LT(pauses_seen, 10U) << "the accept loop retries without resting";
+  // A server that rests 100 ms pauses at most once per rest over the time the test was out of
+  // descriptors, however slowly the test ran; one that spins counts thousands.
+  const auto rests = static_cast<std::uint64_t>(out_for / 100ms);
+  EXPECT_LE(pauses_seen, rests + 2) << "the accept loop retries without resting: " << pauses_seen
+                                    << " pauses in " << rests << " rests' time";
   EXPECT_TRUE(
       wait_for([&] { return http(server.port(), "GET", "/status").status == 200; }, 10'000ms));
   // Having accepted again, the server says it is no longer paused.
