@@ -79,6 +79,23 @@ std::vector<Ack> parse(const Bytes& bytes) {
   return parse(bytes, parser);
 }
 
+// What `parser` splits `bytes` into: the acks, and the other bytes it hands on. Fed in one call
+// or byte by byte, as a serial read may cut the stream anywhere.
+struct Split {
+  std::vector<Ack> acks;
+  Bytes others;
+};
+
+Split split(const Bytes& bytes, AckParser& parser, bool bytewise) {
+  Split out;
+  if (bytewise) {
+    for (std::uint8_t b : bytes) parser.feed(&b, 1, out.acks, out.others);
+  } else {
+    parser.feed(bytes.data(), bytes.size(), out.acks, out.others);
+  }
+  return out;
+}
+
 TEST(CommandEncoder, MatchesGoldenFrames) {
   EXPECT_EQ(encode_command(1, Command::identify), kIdentify);
   EXPECT_EQ(encode_command(2, Command::set_rate, {160}), kSetRate160);
@@ -211,13 +228,7 @@ TEST(AckParser, HandsOnTheStreamWithoutItsAcksSoATextDecoderSeesOnlyLines) {
   const Bytes expected = concat({lines, after, {0xA5}, lines});
   for (const bool bytewise : {false, true}) {
     AckParser parser;
-    std::vector<Ack> acks;
-    Bytes others;
-    if (bytewise) {
-      for (std::uint8_t b : stream) parser.feed(&b, 1, acks, others);
-    } else {
-      parser.feed(stream.data(), stream.size(), acks, others);
-    }
+    const auto [acks, others] = split(stream, parser, bytewise);
     EXPECT_EQ(acks.size(), 3u) << bytewise;
     EXPECT_EQ(others, expected) << bytewise;  // a stray sync byte is not an ack's: passed on
     const Decoded clean = decode(ascii, others);
@@ -234,13 +245,7 @@ TEST(AckParser, AnAckFoundOnARescanKeepsTheBytesHeldBehindIt) {
   const Bytes stream = concat({false_header, kNaks[4].bytes, kAckIdentify});
   for (const bool bytewise : {false, true}) {
     AckParser parser;
-    std::vector<Ack> acks;
-    Bytes others;
-    if (bytewise) {
-      for (std::uint8_t b : stream) parser.feed(&b, 1, acks, others);
-    } else {
-      parser.feed(stream.data(), stream.size(), acks, others);
-    }
+    const auto [acks, others] = split(stream, parser, bytewise);
     ASSERT_EQ(acks.size(), 2u) << bytewise;
     EXPECT_EQ(acks[1].command, MAGCAL_CMD_IDENTIFY) << bytewise;
     EXPECT_EQ(others, false_header) << bytewise;
