@@ -367,6 +367,18 @@ std::pair<int, std::string> refused_start(const std::vector<std::string>& args) 
 constexpr const char* kMotionCalRefusal =
     "--units counts: MotionCal Raw: lines carry 0.1 uT, not register counts";
 
+// An unasked /fit: its reply is in `units`, with a field radius between `radius_min` and
+// `radius_max`, which tells a field read in the right unit from one read in another.
+void expect_fit_in(DaemonProcess& daemon, const std::string& units, double radius_min,
+                   double radius_max) {
+  const auto fitted = daemon.post("/fit");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  EXPECT_EQ(fitted.json()["units"], units);
+  const double radius = fitted.json()["calibration"]["field_radius"].get<double>();
+  EXPECT_GT(radius, radius_min);
+  EXPECT_LT(radius, radius_max);
+}
+
 }  // namespace
 
 // MotionCal's integers are 0.1 uT, no register counts: the daemon stores them in uT (or gauss,
@@ -393,13 +405,8 @@ TEST(DaemonUnits, MotionCalLinesAreStoredInMicroteslaAndCountsIsRefusedAtStart) 
   // MotionCal lines do not name their chip: --chip's, said to be configured.
   EXPECT_EQ(daemon.get("/samples").body.rfind("# chip: hmc5883l (configured)\nx_uT,y_uT,z_uT\n", 0),
             0u);
-  const auto fitted = daemon.post("/fit");
-  ASSERT_EQ(fitted.status, 200) << fitted.body;
-  EXPECT_EQ(fitted.json()["units"], "uT");
   // The simulator's field in uT (48), not the 480 its 0.1 uT integers would read as counts.
-  const double radius = fitted.json()["calibration"]["field_radius"].get<double>();
-  EXPECT_GT(radius, 22);
-  EXPECT_LT(radius, 67);
+  expect_fit_in(daemon, "uT", 22, 67);
 }
 
 // Under --format auto the format is known at the first line: Raw: lines under --units counts
@@ -715,13 +722,8 @@ void expect_session_in_counts(DaemonProcess& daemon, const std::string& id) {
       << samples.substr(0, 60);
   const std::string file = read_text(daemon.state_dir() / "sessions" / id / "samples.csv");
   EXPECT_EQ(file.rfind("x_counts,y_counts,z_counts\n", 0), 0u) << file.substr(0, 40);
-  const auto fitted = daemon.post("/fit");
-  ASSERT_EQ(fitted.status, 200) << fitted.body;
-  EXPECT_EQ(fitted.json()["units"], "counts");
   // The lines' own radius (~490 counts), not those counts read as uT and converted.
-  const double radius = fitted.json()["calibration"]["field_radius"].get<double>();
-  EXPECT_GT(radius, 400);
-  EXPECT_LT(radius, 600);
+  expect_fit_in(daemon, "counts", 400, 600);
 }
 
 }  // namespace
