@@ -666,6 +666,31 @@ bool turn_until_stopped(const DaemonProcess& daemon, Bridge& bridge, PtyPair& pt
       },
       60s);
 }
+
+// A `magcal run --verify` whose bridge is the test: the daemon reads binary frames from `pty`,
+// which the test writes with the bridges it chooses, rotation by rotation.
+struct BridgedVerifyRun {
+  PtyPair pty;
+  std::unique_ptr<DaemonProcess> daemon;
+  pid_t pid = -1;                 // the run, for finish()
+  std::vector<std::string> seen;  // the run's sessions, the calibration rotation's first
+};
+
+// Starts `rig`'s daemon and run and turns the calibration rotation with `calibration` until it
+// stops at its coverage target; returns once the verification rotation is collecting, for the
+// test to turn as it means to.
+void start_bridged_verify_run(BridgedVerifyRun& rig, Bridge& calibration, const fs::path& config,
+                              const fs::path& scratch) {
+  rig.daemon = rig_daemon(rig.pty.slave_path(), config, {}, {"--format", "binary"});
+  ASSERT_TRUE(wait_until([&] { return connected(*rig.daemon); }, 10s)) << rig.daemon->log_text();
+  rig.pid = spawn(
+      rig_run(*rig.daemon, {"--verify", "--until-coverage", "0.8", "--timeout", "600", "--quiet"}),
+      scratch);
+  ASSERT_FALSE(wait_for_new_session(*rig.daemon, rig.seen).empty()) << rig.daemon->log_text();
+  ASSERT_TRUE(turn_until_stopped(*rig.daemon, calibration, rig.pty, rig.seen.back()))
+      << rig.daemon->status().dump();
+  ASSERT_FALSE(wait_for_new_session(*rig.daemon, rig.seen).empty()) << rig.daemon->log_text();
+}
 }  // namespace
 
 // Only the run's own ends (its coverage target, its --timeout) complete a rotation: a session
@@ -702,20 +727,14 @@ TEST_F(Rig, MagcalRunDoesNotPassARotationAnotherClientStoppedAndTurnsTheUnitAgai
 // enough samples to reach the coverage target, so the other client's fit is made during the
 // second rotation whatever the machine's load, and the test checks that it was.
 TEST_F(Rig, MagcalRunVerifiesItsOwnFitNotOneAnotherClientMadeMeanwhile) {
-  PtyPair pty;
-  Bridge bridge(43);
-  auto daemon = rig_daemon(pty.slave_path(), config(), {}, {"--format", "binary"});
-  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
-  const pid_t pid = spawn(
-      rig_run(*daemon, {"--verify", "--until-coverage", "0.8", "--timeout", "600", "--quiet"}),
-      dir_.path());
-  std::vector<std::string> seen;
-  ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
-  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, pty, seen.back())) << daemon->status().dump();
-  ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
+  Bridge bridge(43);  // both rotations
+  BridgedVerifyRun rig;
+  ASSERT_NO_FATAL_FAILURE(start_bridged_verify_run(rig, bridge, config(), dir_.path()));
+  const auto& daemon = rig.daemon;
+  const std::vector<std::string>& seen = rig.seen;
   // Enough of the second rotation for a fit (a live fit needs 50 samples), far from its target.
   constexpr std::uint64_t kPartial = 100;
-  bridge.send(pty, static_cast<int>(kPartial));
+  bridge.send(rig.pty, static_cast<int>(kPartial));
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) >= kPartial; }, 30s))
       << daemon->status().dump();
   const auto other = daemon->post("/fit");  // of the collecting second rotation
@@ -726,8 +745,8 @@ TEST_F(Rig, MagcalRunVerifiesItsOwnFitNotOneAnotherClientMadeMeanwhile) {
   ASSERT_TRUE(during.is_object());
   ASSERT_EQ(during.value("id", ""), seen.back());
   ASSERT_EQ(during.value("state", ""), "collecting") << during.dump();
-  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, pty, seen.back())) << daemon->status().dump();
-  const RunResult r = finish(pid, dir_.path());
+  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, rig.pty, seen.back())) << daemon->status().dump();
+  const RunResult r = finish(rig.pid, dir_.path());
   const json reply = json::parse(r.out);
   EXPECT_EQ(reply["calibration_source"]["session_id"], seen.front()) << r.out;
   EXPECT_EQ(reply["session_id"], seen.back()) << r.out;
@@ -988,24 +1007,18 @@ TEST_F(Rig, UntilPassEndsAtOnceOnAFitRefusalOfTheSetupAndRetriesOneOfTheSamples)
 // test is the bridge: the first rotation is the default unit, the second the weak field.
 TEST_F(Rig, MagcalRunVerifyFailsAFieldMismatchEvenWithoutLimits) {
   write_text(config(), "");
-  PtyPair pty;
   Bridge unit(62);
   magcal::sim::SimOptions weak_options;
   weak_options.seed = 63;
   weak_options.format = magcal::protocol::Format::binary;
   weak_options.truth.field_ut = 16;
   Bridge weak(weak_options);
-  auto daemon = rig_daemon(pty.slave_path(), config(), {}, {"--format", "binary"});
-  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
-  const pid_t pid = spawn(
-      rig_run(*daemon, {"--verify", "--until-coverage", "0.8", "--timeout", "600", "--quiet"}),
-      dir_.path());
-  std::vector<std::string> seen;
-  ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
-  ASSERT_TRUE(turn_until_stopped(*daemon, unit, pty, seen.back())) << daemon->status().dump();
-  ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
-  ASSERT_TRUE(turn_until_stopped(*daemon, weak, pty, seen.back())) << daemon->status().dump();
-  const RunResult r = finish(pid, dir_.path());
+  BridgedVerifyRun rig;
+  ASSERT_NO_FATAL_FAILURE(start_bridged_verify_run(rig, unit, config(), dir_.path()));
+  const auto& daemon = rig.daemon;
+  const std::vector<std::string>& seen = rig.seen;
+  ASSERT_TRUE(turn_until_stopped(*daemon, weak, rig.pty, seen.back())) << daemon->status().dump();
+  const RunResult r = finish(rig.pid, dir_.path());
   EXPECT_EQ(r.exit_code, 3) << r.err;
   EXPECT_NE(r.err.find("acceptance failed: field_mismatch"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("another unit"), std::string::npos) << r.err;
