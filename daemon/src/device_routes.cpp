@@ -259,7 +259,7 @@ Reply DeviceRoutes::self_test() {
     }
     // Beside the session's samples and result: a rig records the health check with the
     // calibration.
-    store_.store_document(session, "selftest.json", {{"self_tests", std::move(all)}});
+    store_.store_document(session, StateDir::kSelfTestFile, {{"self_tests", std::move(all)}});
   }
   return json_reply(200, std::move(out));
 }

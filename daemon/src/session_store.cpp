@@ -95,7 +95,7 @@ struct SessionStore::SyncJob {
 
 bool SessionStore::sync_pass() {
   std::vector<SyncJob> jobs;
-  std::vector<DocumentKey> documents;  // results and verifications not on disk yet
+  std::vector<DocumentKey> documents;  // results, verifications, self-tests not on disk yet
   {
     std::lock_guard lock(mutex_);
     for (auto& owned : sessions_)
@@ -109,8 +109,8 @@ bool SessionStore::sync_pass() {
   bool deleted_found = false;
   for (SyncJob& job : jobs) deleted_found |= write_session_files(job, errors, rewritten);
   // After session.json, which says the session has a result.
-  for (const auto& [session_id, kind] : documents)
-    if (auto error = write_document(session_id, *kind)) errors.push_back(*error);
+  for (const auto& [session_id, file] : documents)
+    if (auto error = write_document(session_id, file)) errors.push_back(*error);
 
   std::lock_guard lock(mutex_);
   for (SyncJob& job : jobs) record_sync_job_locked(job);
@@ -503,8 +503,8 @@ std::uint64_t SessionStore::store_result_locked(const std::string& session_id, c
   s->adopt_result_coverage(result);  // the history says what the result says
   json content = sequenced_document_json(kFitDocument, seq, s->fitted_at, result);
   content["verdict"] = verdict;
-  unsaved_documents_[{s->id, &kFitDocument}] = {std::move(content)};  // until it is written
-  changed_locked(*s);                                                 // has_result
+  unsaved_documents_[{s->id, kFitDocument.file}] = {std::move(content)};  // until written
+  changed_locked(*s);                                                     // has_result
   return seq;
 }
 
@@ -529,13 +529,13 @@ std::uint64_t SessionStore::store_verification(const std::string& session_id,
     s->verification = verification;
     s->verification_seq = seq;
     s->verified_at = utc_iso8601(SystemClock::now());
-    unsaved_documents_[{s->id, &kVerificationDocument}] = {
+    unsaved_documents_[{s->id, kVerificationDocument.file}] = {
         sequenced_document_json(kVerificationDocument, seq, s->verified_at, verification)};
   }
   // Written now, without write_mutex_: a sync pass stuck on samples does not hold up the reply.
   // A failed write stays unsaved, and every sync pass tries it again; so does one of a session
   // whose session.json is not on disk yet.
-  if (auto error = write_document(session_id, kVerificationDocument)) {
+  if (auto error = write_document(session_id, kVerificationDocument.file)) {
     std::lock_guard lock(mutex_);
     storage_failed_locked(*error);
   }
@@ -543,7 +543,7 @@ std::uint64_t SessionStore::store_verification(const std::string& session_id,
 }
 
 std::optional<std::string> SessionStore::write_document(const std::string& session_id,
-                                                        const SequencedDocument& kind) {
+                                                        const std::string& file) {
   // One writer at a time, and it writes what is unsaved when it starts: of two stores of one
   // document the file ends with the newer, whichever thread gets here first.
   std::lock_guard writing(document_mutex_);
@@ -551,7 +551,7 @@ std::optional<std::string> SessionStore::write_document(const std::string& sessi
   bool latest = false;
   {
     std::lock_guard lock(mutex_);
-    const auto it = unsaved_documents_.find({session_id, &kind});
+    const auto it = unsaved_documents_.find({session_id, file});
     if (it == unsaved_documents_.end()) return std::nullopt;  // written meanwhile
     const Stored* s = find_locked(session_id);
     if (s != nullptr && !s->session_on_disk) {
@@ -560,12 +560,12 @@ std::optional<std::string> SessionStore::write_document(const std::string& sessi
     }
     content = it->second.content;
     // latest_result.json names the newest fit only: an older result must not replace it.
-    latest = &kind == &kFitDocument && latest_ && latest_->session_id == session_id &&
+    latest = file == kFitDocument.file && latest_ && latest_->session_id == session_id &&
              latest_->result_seq == content.value("result_seq", std::uint64_t{0});
   }
   auto error = storage::make_directory(state_dir_.session_directory(session_id));
   if (!error)
-    error = storage::write_file_atomic(state_dir_.session_file(session_id, kind.file),
+    error = storage::write_file_atomic(state_dir_.session_file(session_id, file.c_str()),
                                        content.dump(2) + "\n");
   if (!error && latest) {
     json latest_file = content;
@@ -573,15 +573,16 @@ std::optional<std::string> SessionStore::write_document(const std::string& sessi
     error = storage::write_file_atomic(state_dir_.latest_result_file(), latest_file.dump(2) + "\n");
   }
   std::lock_guard lock(mutex_);
-  const auto it = unsaved_documents_.find({session_id, &kind});
+  const auto it = unsaved_documents_.find({session_id, file});
   // Unless a newer one came in meanwhile (its own store, or the next pass, writes that one).
   if (it == unsaved_documents_.end() || it->second.content != content) return error;
   if (error) {
     ++it->second.failed_writes;
     return error;
   }
+  // Named by its file without ".json": "the result", "the verification", "the selftest".
   const std::string saved =
-      "storage: saved the " + std::string(kind.key) + " of session " + session_id;
+      "storage: saved the " + file.substr(0, file.rfind('.')) + " of session " + session_id;
   if (it->second.failed_writes > 0)
     log::notice(saved + ", written late after " + std::to_string(it->second.failed_writes) +
                 " failed " + (it->second.failed_writes == 1 ? "write" : "writes"));
@@ -594,23 +595,18 @@ std::optional<std::string> SessionStore::write_document(const std::string& sessi
   return std::nullopt;
 }
 
-bool SessionStore::store_document(const std::string& session_id, const std::string& name,
+bool SessionStore::store_document(const std::string& session_id, const char* file,
                                   const json& content) {
-  std::optional<storage::StatePath> directory, file;
   {
     std::lock_guard lock(mutex_);
-    const Stored* s = find_locked(session_id);
-    if (s == nullptr) return false;
-    directory = state_dir_.session_directory(s->id);
-    file = state_dir_.session_file(s->id, name.c_str());
+    if (find_locked(session_id) == nullptr) return false;
+    unsaved_documents_[{session_id, file}] = {content};
   }
-  // Written outside the lock, like sync()'s files: a slow disk never holds up collection.
-  auto error = storage::make_directory(*directory);
-  if (!error) error = storage::write_file_atomic(*file, content.dump(2) + "\n");
-  if (error) {
+  // As a verification: written now, outside the lock (a slow disk never holds up collection),
+  // or by the sync pass that writes its session.json, or retried by every pass after a failure.
+  if (auto error = write_document(session_id, file)) {
     std::lock_guard lock(mutex_);
     storage_failed_locked(*error);
-    return false;
   }
   return true;
 }
@@ -723,7 +719,7 @@ void SessionStore::load() {
       if (entry.recovered && !entry.keep_files) changed_locked(*s);
       // A verification numbered at load keeps its number: sync() writes it into the file.
       if (entry.verification_numbered && !entry.keep_files)
-        unsaved_documents_[{s->id, &kVerificationDocument}] = {sequenced_document_json(
+        unsaved_documents_[{s->id, kVerificationDocument.file}] = {sequenced_document_json(
             kVerificationDocument, s->verification_seq, s->verified_at, *s->verification)};
       s->session_on_disk = true;  // its directory is there: what it holds is its own
       sessions_.push_back(std::move(s));

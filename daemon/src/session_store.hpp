@@ -6,9 +6,10 @@
 //   write_mutex_     the disk: sync() takes it, notes under mutex_ what is not on disk yet
 //                    (pending sample lines, session.json versions, results), writes and fsyncs
 //                    outside mutex_, then records the outcome under mutex_.
-//   document_mutex_  one write of a result.json or verification.json (write_document), by a
-//                    sync pass or by store_verification, which so never waits for a whole pass
-//                    (samples, session.json), only for a document write in progress.
+//   document_mutex_  one write of a result.json, verification.json or selftest.json
+//                    (write_document), by a sync pass or by store_verification or
+//                    store_document, which so never wait for a whole pass (samples,
+//                    session.json), only for a document write in progress.
 // Order: write_mutex_, document_mutex_, mutex_; none is taken while holding a later one.
 // Fits and sample copies run on chunk views outside both. What one session is and how its
 // limits, coverage and rate behave is Session (session.hpp, no files); where the files are and
@@ -165,8 +166,11 @@ class SessionStore {
   // pass, as a fit's. Returns its result_seq, 0 when the session is gone.
   std::uint64_t store_verification(const std::string& session_id,
                                    const nlohmann::json& verification);
-  // Writes `document` as sessions/<id>/<name> (replaced atomically), once; not a result.
-  bool store_document(const std::string& session_id, const std::string& name,
+  // Keeps `document` as sessions/<id>/<file> (replaced atomically), not a result: written as a
+  // verification is (at once, a failed write retried by every sync pass), and never before the
+  // session's session.json is on disk, so a crash leaves no directory without one. False when
+  // the session is gone.
+  bool store_document(const std::string& session_id, const char* file,
                       const nlohmann::json& document);
 
   std::string state();                    // "idle", "collecting" or "stopped"
@@ -200,14 +204,13 @@ class SessionStore {
                        std::vector<std::string>& rewritten);
   // What reached the disk: session.json's version, unwritten bytes back in front.
   void record_sync_job_locked(SyncJob& job);
-  // A result or verification of a session, by its kind's file.
-  using DocumentKey = std::pair<std::string, const SequencedDocument*>;
-  // Writes the unsaved document `kind` of `session_id` (latest_result.json too for the newest
+  // A document of a session (result, verification, self-tests): its id and the file's name.
+  using DocumentKey = std::pair<std::string, std::string>;
+  // Writes the unsaved document `file` of `session_id` (latest_result.json too for the newest
   // fit), under document_mutex_; nullopt when written, nothing was unsaved or the session's
   // session.json is not on disk yet (the sync pass that writes it writes the document after),
   // else the error.
-  std::optional<std::string> write_document(const std::string& session_id,
-                                            const SequencedDocument& kind);
+  std::optional<std::string> write_document(const std::string& session_id, const std::string& file);
   Stored* current_locked();
   Stored* find_locked(const std::string& id);
   void stop_locked(Stored& session, const std::string& reason);
@@ -235,7 +238,7 @@ class SessionStore {
   std::uint64_t result_seq_ = 0;
   std::uint64_t samples_total_ = 0;
   std::optional<LatestResult> latest_;
-  // A result or verification not written yet, and how its writing went so far (for the log).
+  // A document not written yet, and how its writing went so far (for the log).
   struct UnsavedDocument {
     nlohmann::json content;           // the file's content
     std::size_t failed_writes = 0;    // writes of it that failed

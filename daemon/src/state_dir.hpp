@@ -11,6 +11,9 @@
 //   sessions/<id>/verification.json  its latest verification (POST /verify) against a calibration
 //                                {result_seq, verified_at, verification}; one written before
 //                                verifications had a result_seq is numbered at load (load())
+//   sessions/<id>/selftest.json  its self-tests (POST /selftest) {self_tests: [...]}; not read
+//                                back. Like result.json and verification.json, written only
+//                                once session.json is on disk
 //   latest_result.json           the newest fit of any session {session_id, ..., result}
 //   on-result/<result_seq>.json  a run file of the on-result hook (ResultHook; not read here)
 // Damaged files are renamed "<name>.corrupt-<time>", logged and listed in /status.
@@ -45,6 +48,7 @@ class StateDir {
   static constexpr const char* kSamplesFile = "samples.csv";
   static constexpr const char* kResultFile = "result.json";
   static constexpr const char* kVerificationFile = "verification.json";
+  static constexpr const char* kSelfTestFile = "selftest.json";
 
   explicit StateDir(std::filesystem::path root) : root_(std::move(root)) {}
 

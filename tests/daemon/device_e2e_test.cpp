@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -138,6 +139,63 @@ TEST(DeviceApi, SelfTestPassesOnTheHealthySimulatorAndIsKeptWithTheSession) {
   const auto device = daemon->get("/device");
   ASSERT_EQ(device.status, 200);
   EXPECT_EQ(device.json()["self_tests"].size(), 1u);
+}
+
+// The session id POST /start gives at `when` with session counter `number` (SessionStore).
+std::string session_id_at(std::time_t when, int number) {
+  std::tm utc{};
+  ::gmtime_r(&when, &utc);
+  char text[32];
+  std::strftime(text, sizeof text, "%Y%m%d-%H%M%S", &utc);
+  return std::string(text) + "-" + std::to_string(number);
+}
+
+// A self-test of a session whose session.json cannot be written yet (a directory stands at its
+// session.json.tmp, planted for every id the start can get) is answered, but its selftest.json
+// waits: a crash then would leave a directory holding it and no session.json, which the loader
+// skips. Once session.json is written, the self-test follows it.
+TEST(DeviceApi, ASelfTestWaitsForItsSessionJsonAndIsWrittenAfterIt) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  ASSERT_TRUE(wait_until([&] { return bridge_known(*daemon); }, 20s));
+  const fs::path sessions = daemon->state_dir() / "sessions";
+  // The first session of an empty state dir is number 1; its id names the second it starts in.
+  std::vector<fs::path> planted;
+  const std::time_t now = std::time(nullptr);
+  for (std::time_t when = now - 1; when <= now + 60; ++when) {
+    planted.push_back(sessions / session_id_at(when, 1));
+    fs::create_directories(planted.back() / "session.json.tmp");
+  }
+  const auto started = daemon->post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  const fs::path session_dir = sessions / id;
+  for (const fs::path& dir : planted)
+    if (dir != session_dir) fs::remove_all(dir);
+  ASSERT_TRUE(fs::exists(session_dir / "session.json.tmp")) << id << " was not planted";
+  ASSERT_FALSE(fs::exists(session_dir / "session.json"));
+  EXPECT_EQ(daemon->status()["storage"]["ok"], false) << daemon->status()["storage"].dump();
+
+  const auto reply = daemon->post("/selftest");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  EXPECT_EQ(reply.json()["session_id"], id);
+  EXPECT_FALSE(fs::exists(session_dir / "selftest.json"))
+      << "selftest.json written into a directory without session.json";
+  EXPECT_FALSE(fs::exists(session_dir / "session.json"));
+
+  // The write goes through again: session.json first, then the self-test.
+  fs::remove(session_dir / "session.json.tmp");
+  const fs::path file = session_dir / "selftest.json";
+  ASSERT_TRUE(wait_until([&] { return fs::exists(file); }, 10s)) << daemon->log_text();
+  EXPECT_TRUE(fs::exists(session_dir / "session.json"));
+  std::ifstream in(file);
+  const json stored = json::parse(in);
+  ASSERT_EQ(stored["self_tests"].size(), 1u) << stored.dump();
+  EXPECT_EQ(stored["self_tests"][0], reply.json());
+  EXPECT_NE(daemon->log_text().find("saved the selftest of session " + id +
+                                    ", written after its session.json"),
+            std::string::npos)
+      << daemon->log_text();
+  EXPECT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 5s));
 }
 
 TEST(DeviceApi, SelfTestFailsWithTheReasonOnAStuckAxis) {
