@@ -682,11 +682,15 @@ json SessionStore::storage_json() {
 }
 
 json SessionStore::storage_json_locked() const {
+  json skipped = json::array();
+  for (const auto& [name, reason] : skipped_)
+    skipped.push_back({{"name", name}, {"reason", reason}});
   return {{"ok", storage_ok_},
           {"state_dir", state_dir_.root().string()},
           {"error", storage_error_ ? json(*storage_error_) : json(nullptr)},
           {"set_aside", set_aside_},
           {"unreadable", unreadable_},
+          {"skipped", std::move(skipped)},
           {"rewritten", rewritten_},
           {"torn_lines_dropped", torn_lines_dropped_}};
 }
@@ -729,6 +733,7 @@ void SessionStore::load() {
     next_session_number_ = std::max(next_session_number_, loaded.next_session_number);
     set_aside_ = std::move(loaded.set_aside);
     unreadable_ = std::move(loaded.unreadable);
+    skipped_ = std::move(loaded.skipped);
     torn_lines_dropped_ = loaded.torn_lines_dropped;
     for (const auto& error : loaded.errors) storage_failed_locked(error);
   }

@@ -249,9 +249,10 @@ class SessionStore {
   // storage health
   bool storage_ok_ = true;
   std::optional<std::string> storage_error_;
-  std::vector<std::string> set_aside_;   // files renamed *.corrupt-*
-  std::vector<std::string> unreadable_;  // files left in place at load, unreadable (why)
-  std::vector<std::string> rewritten_;   // samples files deleted while open and rewritten
+  std::vector<std::string> set_aside_;              // files renamed *.corrupt-*
+  std::vector<std::string> unreadable_;             // files left in place at load, unreadable (why)
+  std::vector<StateDir::Loaded::Skipped> skipped_;  // directories not loaded as sessions
+  std::vector<std::string> rewritten_;  // samples files deleted while open and rewritten
   std::uint64_t torn_lines_dropped_ = 0;
 };
 

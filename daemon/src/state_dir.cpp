@@ -107,8 +107,8 @@ std::string files_in(const fs::path& directory) {
     names.push_back(it->path().filename().string());
   std::sort(names.begin(), names.end());
   std::string text;
-  for (const auto& name : names) text += (text.empty() ? ", it holds " : ", ") + name;
-  return text;
+  for (const auto& name : names) text += (text.empty() ? "it holds " : ", ") + name;
+  return text.empty() ? "it is empty" : text;
 }
 
 // Renames a damaged `file` to *.corrupt-*, lists it for /status and returns the name to log.
@@ -186,7 +186,10 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
   const auto number = session_number(id);
   const auto id_time = time_of_session_id(id);
   if (!number || !id_time) {
-    log::warning("state dir: ignoring " + directory.string() + " (not a session directory)");
+    // Kept apart from the sessions, by hand or by another program: not ours to load or move.
+    const std::string reason = "not a session directory: its name is no session id";
+    log::warning("state dir: ignoring " + directory.string() + " (" + reason + ")");
+    into.skipped.push_back({id, reason});
     return;
   }
   Loaded::Entry entry;
@@ -206,9 +209,10 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
     // Neither file: a session that died before its session.json reached the disk (the
     // directory is made first). Nothing of it to serve; loaded, it would be an empty session
     // shown as the newest. Its id stays taken.
-    log::warning("state dir: skipping " + directory.string() + " (no " + kSessionFile + " and no " +
-                 kSamplesFile + ": the session never reached the disk" + files_in(directory) +
-                 "); left in place");
+    const std::string reason = std::string("no ") + kSessionFile + " and no " + kSamplesFile +
+                               ": the session never reached the disk, " + files_in(directory);
+    log::warning("state dir: skipping " + directory.string() + " (" + reason + "); left in place");
+    into.skipped.push_back({id, reason});
     if (s.number < kCounterCeiling)
       into.next_session_number = std::max(into.next_session_number, s.number + 1);
     raise_result_seq_of(directory, into);
@@ -378,6 +382,9 @@ StateDir::Loaded StateDir::load() const {
   }
   if (error)
     loaded.errors.push_back("cannot list " + sessions_dir.string() + ": " + error.message());
+  // In name order, not the listing's: /status says the same at every start.
+  std::sort(loaded.skipped.begin(), loaded.skipped.end(),
+            [](const auto& a, const auto& b) { return a.name < b.name; });
   // Oldest first by the recorded start (the id's counter breaks ties within one second).
   std::sort(loaded.sessions.begin(), loaded.sessions.end(), [](const auto& a, const auto& b) {
     return std::tie(a.session.started_at, a.session.number) <

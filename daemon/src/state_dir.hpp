@@ -73,13 +73,21 @@ class StateDir {
     std::uint64_t next_session_number = 1;  // above every session id's counter
     std::vector<std::string> set_aside;     // files renamed *.corrupt-* (their new names)
     std::vector<std::string> unreadable;    // files left in place that could not be read (why)
+    // Directories under sessions/ not loaded as sessions, left in place (/status lists them).
+    struct Skipped {
+      std::string name;    // the directory's name under sessions/
+      std::string reason;  // in words, as the log says it
+    };
+    std::vector<Skipped> skipped;
     std::uint64_t torn_lines_dropped = 0;
     std::vector<std::string> errors;  // storage failures (the dir unreadable, a cut that failed)
   };
 
   // Reads the sessions, the newest session's samples and the results. Never throws for bad
   // files: each is set aside, logged and listed in Loaded::set_aside; a file that is there but
-  // cannot be read (EACCES) is left alone, logged and listed in Loaded::unreadable.
+  // cannot be read (EACCES) is left alone, logged and listed in Loaded::unreadable; a directory
+  // that is no session (its name is no session id, or it holds neither session.json nor
+  // samples.csv) is left alone, logged and listed in Loaded::skipped.
   // A verification.json without a result_seq (written before verifications had one) gets the
   // next numbers above every stored one, in the sessions' order (oldest first), so /results
   // shows it once, to a collector too; Entry::verification_numbered asks to write that back.

@@ -293,5 +293,35 @@ INSTANTIATE_TEST_SUITE_P(Damage, CorruptState, ::testing::ValuesIn(kCases),
                            return std::string(param_info.param.name);
                          });
 
+// Directories under sessions/ that are no session are left in place and listed in /status
+// storage.skipped with the reason, so an operator reading /status with curl sees them as the
+// log says them: one a crash left holding a self-test only, an empty one, one by another name.
+TEST(CorruptState, DirectoriesThatAreNoSessionAreListedInStatusWithTheReason) {
+  TempDir state("magcal-corrupt");
+  const fs::path sessions = state.path() / "sessions";
+  fs::create_directories(sessions / "20261212-083000-4");
+  write_text(sessions / "20261212-083000-4" / "selftest.json", "{\"self_tests\": []}\n");
+  fs::create_directories(sessions / "20261212-090000-5");
+  fs::create_directories(sessions / "lost+found");
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+  const json storage = daemon->status()["storage"];
+  const std::string never =
+      "no session.json and no samples.csv: the session never reached the disk";
+  const json expected = json::array(
+      {{{"name", "20261212-083000-4"}, {"reason", never + ", it holds selftest.json"}},
+       {{"name", "20261212-090000-5"}, {"reason", never + ", it is empty"}},
+       {{"name", "lost+found"}, {"reason", "not a session directory: its name is no session id"}}});
+  EXPECT_EQ(storage["skipped"], expected) << storage.dump();
+  EXPECT_EQ(daemon->get("/sessions").json()["sessions"].size(), 0u);
+  EXPECT_TRUE(fs::exists(sessions / "20261212-083000-4" / "selftest.json"));
+  EXPECT_TRUE(fs::exists(sessions / "20261212-090000-5"));
+  // Their ids stay taken: the next session's counter is above them.
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201) << started.body;
+  EXPECT_TRUE(started.json()["id"].get<std::string>().ends_with("-6")) << started.body;
+  expect_clean_exit(*daemon);
+}
+
 }  // namespace
 }  // namespace magcal::faults
