@@ -191,9 +191,10 @@ TEST(DeviceApi, ASelfTestWaitsForItsSessionJsonAndIsWrittenAfterIt) {
   const json stored = json::parse(in);
   ASSERT_EQ(stored["self_tests"].size(), 1u) << stored.dump();
   EXPECT_EQ(stored["self_tests"][0], reply.json());
-  EXPECT_NE(daemon->log_text().find("saved the selftest of session " + id +
-                                    ", written after its session.json"),
-            std::string::npos)
+  // Logged once the file is in place, so looked for until it comes.
+  const std::string saved =
+      "saved the selftest of session " + id + ", written after its session.json";
+  EXPECT_TRUE(wait_until([&] { return daemon->log_text().find(saved) != std::string::npos; }, 5s))
       << daemon->log_text();
   EXPECT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 5s));
 }
