@@ -11,6 +11,9 @@
 //   sessions/<id>/verification.json  its latest verification (POST /verify) against a calibration
 //                                {result_seq, verified_at, verification}; one written before
 //                                verifications had a result_seq is numbered at load (load())
+//   sessions/<id>/selftest.json  its self-tests (POST /selftest) {self_tests: [...]}; not read
+//                                back. Like result.json and verification.json, written only
+//                                once session.json is on disk
 //   latest_result.json           the newest fit of any session {session_id, ..., result}
 //   on-result/<result_seq>.json  a run file of the on-result hook (ResultHook; not read here)
 // Damaged files are renamed "<name>.corrupt-<time>", logged and listed in /status.
@@ -45,6 +48,7 @@ class StateDir {
   static constexpr const char* kSamplesFile = "samples.csv";
   static constexpr const char* kResultFile = "result.json";
   static constexpr const char* kVerificationFile = "verification.json";
+  static constexpr const char* kSelfTestFile = "selftest.json";
 
   explicit StateDir(std::filesystem::path root) : root_(std::move(root)) {}
 
@@ -69,13 +73,21 @@ class StateDir {
     std::uint64_t next_session_number = 1;  // above every session id's counter
     std::vector<std::string> set_aside;     // files renamed *.corrupt-* (their new names)
     std::vector<std::string> unreadable;    // files left in place that could not be read (why)
+    // Directories under sessions/ not loaded as sessions, left in place (/status lists them).
+    struct Skipped {
+      std::string name;    // the directory's name under sessions/
+      std::string reason;  // in words, as the log says it
+    };
+    std::vector<Skipped> skipped;
     std::uint64_t torn_lines_dropped = 0;
     std::vector<std::string> errors;  // storage failures (the dir unreadable, a cut that failed)
   };
 
   // Reads the sessions, the newest session's samples and the results. Never throws for bad
   // files: each is set aside, logged and listed in Loaded::set_aside; a file that is there but
-  // cannot be read (EACCES) is left alone, logged and listed in Loaded::unreadable.
+  // cannot be read (EACCES) is left alone, logged and listed in Loaded::unreadable; a directory
+  // that is no session (its name is no session id, or it holds neither session.json nor
+  // samples.csv) is left alone, logged and listed in Loaded::skipped.
   // A verification.json without a result_seq (written before verifications had one) gets the
   // next numbers above every stored one, in the sessions' order (oldest first), so /results
   // shows it once, to a collector too; Entry::verification_numbered asks to write that back.
