@@ -48,9 +48,10 @@ constexpr const char* kFitAbout =
     "mag_x, magX, ...) selects them; magcald's x_uT,y_uT,z_uT (or _gauss, _mG, _counts, from\n"
     "GET /samples) also sets the unit, as MotionCal 'Raw:' lines set uT: a --units that\n"
     "contradicts it is an error; its \"# chip: NAME\" line before the header is the exports'\n"
-    "driver (without one, or with \"# chip: NAME (configured)\", magcald's --chip for a device\n"
-    "that does not identify its chip, a px4 export's frame is a guess, warned on stderr unless\n"
-    "--driver is given); lines naming two chips are an error.\n"
+    "driver (without one, or with \"# chip: NAME (default)\", magcald's default chip for a\n"
+    "device that does not identify it and no --chip, a px4 export's frame is a guess, warned on\n"
+    "stderr unless --driver is given; \"(configured)\" is magcald's --chip, the operator's\n"
+    "word); lines naming two chips are an error.\n"
     "Also read: Arduino serial-monitor timestamps\n"
     "('12:01:02.345 -> '), MotionCal 'Raw:' lines, JSON lines ({\"mx\": ..} or {\"mag\": [..]}),\n"
     "lines with axis labels as magcal decode reads them ('X: 12  Y: -5  Z: 300', 'x=12 y=-5\n"
@@ -212,7 +213,7 @@ input::SampleFile read_input(const FitCommandOptions& options) {
 // The driver the exports take their frame from: the chip the file names ("# chip: ..." from GET
 // /samples), read through the driver table. Says on stderr when a frame that depends on the
 // driver is a guess: no --driver and a chip the file does not name, or names only as magcald's
-// --chip (a text device does not identify its chip).
+// default (a text device does not identify its chip, and no --chip named it).
 std::optional<report::Driver> export_chip(const FitCommandOptions& options,
                                           const input::SampleFile& file, const std::string& name) {
   const std::optional<report::Driver> chip = report::parse_driver(file.chip);
@@ -230,13 +231,14 @@ std::optional<report::Driver> export_chip(const FitCommandOptions& options,
                  "give --driver, one of %s\n",
                  name.c_str(), report::to_string(options.format),
                  report::to_string(report::kDefaultDriver), report::driver_names().c_str());
-  } else if (file.chip_configured) {
+  } else if (chip_is_guess(file.chip_source)) {
     std::fprintf(stderr,
                  "magcal fit: %s: warning: the %s export is written in the %s driver's frame, a "
-                 "guess: the file's chip is magcald's --chip, not identified by the device "
-                 "(\"# chip: %s (configured)\"); give --driver, one of %s\n",
+                 "guess: the file's chip is magcald's default, neither identified by the device "
+                 "nor named by --chip (\"# chip: %s (%s)\"); give --driver, one of %s\n",
                  name.c_str(), report::to_string(options.format), report::to_string(*chip),
-                 report::to_string(*chip), report::driver_names().c_str());
+                 report::to_string(*chip), to_string(file.chip_source),
+                 report::driver_names().c_str());
   }
   return chip;
 }
@@ -310,7 +312,10 @@ int run(int argc, char** argv) {
   report::ResultContext context;
   context.skipped_lines = file.skipped_lines;
   context.units = fit_options.units;
-  if (const auto chip = export_chip(options, file, name)) context.chip = report::to_string(*chip);
+  if (const auto chip = export_chip(options, file, name)) {
+    context.chip = report::to_string(*chip);
+    context.chip_source = file.chip_source;
+  }
   nlohmann::json result = report::result_to_json(*outcome.result, context);
   const bool passed = !options.accept || report_acceptance(result, *options.accept, "magcal fit");
   std::string text;

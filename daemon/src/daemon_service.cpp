@@ -114,7 +114,7 @@ Reply DaemonService::start_session(const json& body) {
   request.bridge = device_identity_json(identify_device(device_.status().path, "/", "/"));
   const ChipInUse chip = device_.sample_chip();
   request.chip = protocol::to_string(chip.chip);
-  request.chip_source = chip.identified ? "device" : "configured";
+  request.chip_source = chip.source;
   request.units = to_string(device_.sample_units());
   auto session = store_.start(request);
   if (!session) {
@@ -229,8 +229,14 @@ Reply DaemonService::fit(const json& body) {
   report::ResultContext context;
   context.units = options.units;
   // The session's chip decides an export's frame: the device may have changed since.
-  context.chip =
-      snapshot->chip.empty() ? protocol::to_string(device_.sample_chip().chip) : snapshot->chip;
+  if (snapshot->chip.empty()) {
+    const ChipInUse chip = device_.sample_chip();
+    context.chip = protocol::to_string(chip.chip);
+    context.chip_source = chip.source;
+  } else {
+    context.chip = snapshot->chip;
+    context.chip_source = snapshot->chip_source;
+  }
   json result = report::result_to_json(*outcome.result, context);
   if (!limits.empty()) {
     result["acceptance"] = report::evaluate_acceptance(result, limits);
@@ -444,12 +450,11 @@ Reply DaemonService::samples(std::size_t from) {
   const std::size_t end = extent->samples;
   // The header names the session's unit, "x_uT,y_uT,z_uT", as its samples.csv does: a session
   // stored under another --units keeps its own. A comment line before it names the chip, so an
-  // offline export of the file writes its frame, and says "(configured)" unless the device
-  // identified it (an older session did not record which: a guess too).
-  std::string header = (extent->chip.empty() ? ""
-                                             : input::chip_comment_line(
-                                                   extent->chip, extent->chip_source != "device")) +
-                       storage::samples_header(extent->units);
+  // offline export of the file writes its frame, and says who named it unless the device did
+  // ("(configured)" for --chip, "(default)" for nobody).
+  std::string header =
+      (extent->chip.empty() ? "" : input::chip_comment_line(extent->chip, extent->chip_source)) +
+      storage::samples_header(extent->units);
   Reply reply;
   reply.content_type = "text/csv; charset=utf-8";
   reply.headers = {{"X-Magcal-Session", extent->session_id},

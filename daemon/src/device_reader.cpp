@@ -275,9 +275,9 @@ protocol::Format DeviceReader::sample_format() const {
 }
 
 ChipInUse DeviceReader::chip_in_use() const {
-  if (identity_ && identity_->chip) return {*identity_->chip, true};
-  if (frame_chip_) return {*frame_chip_, true};
-  return {config_.chip, false};
+  if (identity_ && identity_->chip) return {*identity_->chip, ChipSource::device};
+  if (frame_chip_) return {*frame_chip_, ChipSource::device};
+  return {config_.chip, config_.chip_source};
 }
 
 ChipInUse DeviceReader::sample_chip() const {

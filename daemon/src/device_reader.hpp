@@ -23,6 +23,7 @@
 #include <boost/asio/posix/stream_descriptor.hpp>
 #include <boost/asio/steady_timer.hpp>
 
+#include "magcal/chip_source.hpp"
 #include "magcal/protocol/command.hpp"
 #include "magcal/protocol/decoder.hpp"
 #include "session_store.hpp"
@@ -35,6 +36,7 @@ struct DeviceConfig {
   int baud = 115200;
   protocol::Format format = protocol::Format::automatic;
   protocol::Chip chip = protocol::Chip::hmc5883l;
+  ChipSource chip_source = ChipSource::fallback;          // whether the operator named `chip`
   protocol::Units units = protocol::Units::microtesla;    // what samples are handed on in
   protocol::Units input_units = protocol::Units::counts;  // what ascii lines carry
   std::chrono::milliseconds reconnect_max{2000};
@@ -44,11 +46,11 @@ struct DeviceConfig {
 // The decoder a connection to `config`'s device gets.
 protocol::DecoderOptions decoder_options(const DeviceConfig& config);
 
-// The chip the samples are of, and whether the device said so (identify's answer or a binary
-// frame's chip id) or only --chip does (a text device does not name its chip).
+// The chip the samples are of, and who said so: the device (identify's answer or a binary
+// frame's chip id), else --chip or its default (a text device does not name its chip).
 struct ChipInUse {
   protocol::Chip chip = protocol::Chip::hmc5883l;
-  bool identified = false;
+  ChipSource source = ChipSource::fallback;
 };
 
 // What the bridge says about its sensor: heartbeat frames mean "bridge alive, no sensor".

@@ -214,6 +214,7 @@ int run(const Options& options, const std::vector<std::string>& args) {
   device_config.baud = options.baud;
   device_config.format = options.format;
   device_config.chip = options.chip;
+  device_config.chip_source = options.chip_source;
   device_config.units = options.units;
   device_config.input_units = options.input_units;
   device_config.reconnect_max = options.reconnect_max;
@@ -223,12 +224,21 @@ int run(const Options& options, const std::vector<std::string>& args) {
   magcal::protocol::Format known_format = options.format;
   if (is_sim(options.device)) {
     magcal::sim::SimOptions sim_options;
+    bool spec_names_chip = false;
     try {
       // --chip is the simulated chip unless the spec names one (its later key wins), so
       // /status, identify and the frames name one chip.
       const std::string keys = options.device.size() > 4 ? options.device.substr(4) : "";
-      sim_options = magcal::sim::parse_sim_spec(
-          std::string("chip=") + magcal::protocol::to_string(options.chip) + "," + keys);
+      const auto with_chip = [&](magcal::protocol::Chip chip) {
+        return magcal::sim::parse_sim_spec(std::string("chip=") +
+                                           magcal::protocol::to_string(chip) + "," + keys);
+      };
+      sim_options = with_chip(options.chip);
+      // The spec names its chip when another --chip gives the same one.
+      const auto other = options.chip == magcal::protocol::Chip::hmc5883l
+                             ? magcal::protocol::Chip::qmc5883l
+                             : magcal::protocol::Chip::hmc5883l;
+      spec_names_chip = with_chip(other).chip == sim_options.chip;
     } catch (const std::invalid_argument& error) {
       log::error(std::string("--device ") + options.device + ": " + error.what());
       return kExitUsage;
@@ -241,6 +251,8 @@ int run(const Options& options, const std::vector<std::string>& args) {
     }
     device_config.path = sim->slave_path();
     device_config.chip = sim_options.chip;
+    // A spec naming the chip is the operator's word, as --chip is.
+    if (spec_names_chip) device_config.chip_source = magcal::ChipSource::configured;
     if (known_format == magcal::protocol::Format::automatic) known_format = sim_options.format;
     char rate[32];
     std::snprintf(rate, sizeof rate, "%g", sim_options.rate_hz);

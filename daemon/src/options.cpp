@@ -114,6 +114,7 @@ const std::vector<DaemonOption>& option_table() {
           const auto chip = protocol::parse_chip(v);
           if (!chip) throw std::invalid_argument("expected one of " + protocol::chip_names());
           o.chip = *chip;
+          o.chip_source = ChipSource::configured;
         }},
        OnReload::restart,
        same_as<&Options::chip>},

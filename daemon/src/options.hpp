@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "magcal/chip_source.hpp"
 #include "magcal/protocol/decoder.hpp"
 #include "magcal/report/acceptance.hpp"
 
@@ -20,6 +21,8 @@ struct Options {
   int baud = 115200;           // serial speed, bits/s
   protocol::Format format = protocol::Format::automatic;
   protocol::Chip chip = protocol::Chip::hmc5883l;
+  // configured once --chip or the file's `chip =` names it: the operator's word, not a guess.
+  ChipSource chip_source = ChipSource::fallback;
   // Samples are stored and fitted in this unit (binary frames converted by their own gain).
   protocol::Units units = protocol::Units::microtesla;
   // What an ascii line's numbers are in (a text line carries no gain): kept as declared.

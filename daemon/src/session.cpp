@@ -188,7 +188,7 @@ json Session::to_json() const {
       {"auto_stop_coverage", optional_json(auto_stop_coverage)},
       {"bridge", bridge},
       {"chip", chip.empty() ? json(nullptr) : json(chip)},
-      {"chip_source", chip_source.empty() ? json(nullptr) : json(chip_source)},
+      {"chip_source", chip_source ? json(to_string(*chip_source)) : json(nullptr)},
       {"units", units.empty() ? json(nullptr) : json(units)},
   };
 }

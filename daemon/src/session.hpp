@@ -15,6 +15,7 @@
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>
 
+#include "magcal/chip_source.hpp"
 #include "magcal/protocol/decoder.hpp"
 #include "sample_chunks.hpp"
 
@@ -80,8 +81,9 @@ class Session {
   // start (device_identity_json; "hmc5883l"...; "uT"...). Null/empty for sessions saved before.
   nlohmann::json bridge;
   std::string chip, units;
-  // "device" when the device identified the chip, "configured" when only --chip names it.
-  std::string chip_source;
+  // Who named `chip`: the device, --chip, or nobody (its default); nullopt for sessions saved
+  // before it was kept.
+  std::optional<ChipSource> chip_source;
 
   std::uint64_t sample_count = 0;  // authoritative (old sessions release their samples)
   SampleChunks samples;            // held for the newest session only, counts

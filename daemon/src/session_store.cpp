@@ -17,6 +17,12 @@ namespace {
 // Unwritten sample bytes kept for a broken disk before giving up on the file (~2 M samples).
 constexpr std::size_t kMaxPendingBytes = 64u << 20;
 
+// Who named a session's chip, for its /samples line and its results. One saved before the source
+// was kept reads as "configured", what its /samples line said then.
+ChipSource recorded_chip_source(const Session& s) {
+  return s.chip_source.value_or(ChipSource::configured);
+}
+
 }  // namespace
 
 struct SessionStore::Stored : Session {
@@ -303,10 +309,10 @@ void SessionStore::add_samples_locked(Stored& s, const std::vector<protocol::Sam
   }
   // A session started before the bridge identified its chip (no identify answer, no frame yet):
   // its first binary frames carry the chip id, and every sample of the session is theirs.
-  if (s.chip_source != "device" && s.sample_count == 0 && !samples.empty() &&
+  if (s.chip_source != ChipSource::device && s.sample_count == 0 && !samples.empty() &&
       samples.front().chip) {
     s.chip = protocol::to_string(*samples.front().chip);
-    s.chip_source = "device";
+    s.chip_source = ChipSource::device;
     changed_locked(s);
   }
   const auto stop_reason = s.add(samples, now, [&](const Eigen::Vector3d& value) {
@@ -408,7 +414,7 @@ std::optional<FitSnapshot> SessionStore::copy_samples(std::size_t from, std::siz
     std::lock_guard lock(mutex_);
     const Stored* s = current_locked();
     if (s == nullptr) return std::nullopt;
-    snapshot = FitSnapshot{s->id, {}, s->chip, s->units};
+    snapshot = FitSnapshot{s->id, {}, s->chip, s->units, recorded_chip_source(*s)};
     view = s->samples.view(from, to);  // chunk pointers only: the copy is made unlocked
   }
   snapshot.samples = view.copy();
@@ -419,7 +425,7 @@ std::optional<SessionStore::SampleExtent> SessionStore::sample_extent() {
   std::lock_guard lock(mutex_);
   const Stored* s = current_locked();
   if (s == nullptr) return std::nullopt;
-  return SampleExtent{s->id, s->samples.size(), s->chip, s->chip_source, s->units};
+  return SampleExtent{s->id, s->samples.size(), s->chip, recorded_chip_source(*s), s->units};
 }
 
 std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
@@ -433,7 +439,7 @@ std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
       if (error != nullptr) *error = "no session '" + id + "'";
       return std::nullopt;
     }
-    snapshot = FitSnapshot{id, {}, s->chip, s->units};
+    snapshot = FitSnapshot{id, {}, s->chip, s->units, recorded_chip_source(*s)};
     if (s == current_locked()) {
       snapshot.samples = s->samples.view(0, SIZE_MAX).copy();
       return snapshot;

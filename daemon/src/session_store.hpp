@@ -47,13 +47,15 @@ struct StartRequest {
   std::optional<double> auto_stop_coverage;  // stop when coverage fraction reaches this (0..1]
   nlohmann::json bridge;                     // device_identity_json of the device, at the start
   std::string chip, units;                   // the samples' chip and unit, at the start
-  std::string chip_source;                   // "device" (it identified the chip) or "configured"
+  ChipSource chip_source = ChipSource::fallback;  // who named `chip`
 };
 
 struct FitSnapshot {
   std::string session_id;
   std::vector<Eigen::Vector3d> samples;  // in `units`
   std::string chip, units;  // the session's, from its start; empty for sessions older than that
+  ChipSource chip_source =
+      ChipSource::configured;  // who named `chip` (an older session: configured)
 
   // The unit `samples` are in: the recorded one (a restart under another --units keeps it), or
   // `device`, the device's, for a session older than that record.
@@ -123,9 +125,10 @@ class SessionStore {
   struct SampleExtent {
     std::string session_id;
     std::size_t samples = 0;
-    std::string chip;         // the samples' chip at the session's start, empty for older sessions
-    std::string chip_source;  // "device", "configured", empty for older sessions
-    std::string units;        // the unit the session's samples are stored in, empty for older ones
+    std::string chip;  // the samples' chip at the session's start, empty for older sessions
+    ChipSource chip_source =
+        ChipSource::configured;  // who named `chip` (an older session: configured)
+    std::string units;  // the unit the session's samples are stored in, empty for older ones
   };
   std::optional<SampleExtent> sample_extent();
   // The samples of session `id`: from memory for the newest session, else read from its

@@ -245,7 +245,7 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
     s.rate_hz = optional_field<double>(saved, "rate_hz").value_or(0);
     if (saved.contains("bridge") && saved["bridge"].is_object()) s.bridge = saved["bridge"];
     s.chip = string_field(saved, "chip");
-    s.chip_source = string_field(saved, "chip_source");
+    s.chip_source = parse_chip_source(string_field(saved, "chip_source"));
     s.units = string_field(saved, "units");
     s.sample_count = optional_field<std::uint64_t>(saved, "samples").value_or(0);
     if (saved.contains("coverage") && saved["coverage"].is_object()) {

@@ -894,8 +894,13 @@ class SampleFileReader {
   void take_chip_comment(std::string_view comment, std::size_t line_number) {
     if (!comment.starts_with(kChipCommentPrefix)) return;
     std::string_view name = trim(comment.substr(kChipCommentPrefix.size()));
-    const bool configured = name.ends_with(kChipConfiguredSuffix);
-    if (configured) name = trim(name.substr(0, name.size() - kChipConfiguredSuffix.size()));
+    ChipSource source = ChipSource::device;
+    if (const auto open = name.rfind(" ("); open != std::string_view::npos && name.ends_with(')')) {
+      if (const auto said = parse_chip_source(name.substr(open + 2, name.size() - open - 3))) {
+        source = *said;
+        name = trim(name.substr(0, open));
+      }
+    }
     const std::string line = "line " + std::to_string(line_number);
     if (chip_line_ != 0 && name != file_.chip) {
       throw SampleFileError(line_number, line + " names the chip " + in_quotes(name) + ", line " +
@@ -911,7 +916,7 @@ class SampleFileReader {
     }
     if (chip_line_ == 0) chip_line_ = line_number;
     file_.chip = std::string(name);
-    file_.chip_configured = file_.chip_configured || configured;  // identified only if all say so
+    file_.chip_source = std::max(file_.chip_source, source);  // identified only if all say so
   }
 
   // The unit the header names the fitted columns in ("x_uT,y_uT,z_uT"), when it names one.

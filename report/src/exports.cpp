@@ -36,6 +36,7 @@
 #include <Eigen/Geometry>
 #include <Eigen/LU>
 
+#include "magcal/chip_source.hpp"
 #include "magcal/enum_names.hpp"
 #include "magcal/report/report.hpp"
 
@@ -167,14 +168,39 @@ std::string comment_text(const json& value) {
   return out;
 }
 
+// What the chip line adds about who named the chip (the result's "chip_source"), so an
+// autopilot's file says whether its frame was the device's word, the operator's or a guess.
+// `frame_from_chip`: the export's frame follows the chip (no driver option, a frame that differs
+// between drivers). Under 99 bytes with its chip: ArduPilot's defaults-file loader reads a line in
+// 99-byte pieces (AP_Param::read_param_defaults_file, char line[100]) and parses the rest of a
+// longer '#' line as a parameter.
+std::string chip_source_note(const json& result, bool frame_from_chip) {
+  const auto found = result.find("chip_source");
+  if (found == result.end() || !found->is_string()) return {};
+  const auto source = parse_chip_source(found->get<std::string>());
+  if (!source) return {};
+  switch (*source) {
+    case ChipSource::device:
+      return " (identified by the device)";
+    case ChipSource::configured:
+      return " (configured: the device did not identify it)";
+    case ChipSource::fallback:
+      return std::string(" (default: the device did not identify it") +
+             (frame_from_chip ? "; the frame may be wrong)" : ")");
+  }
+  return {};
+}
+
 // Where the calibration came from, when the result says: the session, the unit's label, the
-// chip and the bridge (the daemon's results carry them; a `magcal fit` result has none).
-std::string provenance_comment(const json& result, const char* prefix) {
+// chip and who named it, and the bridge (the daemon's results carry them; a `magcal fit` result
+// has the chip of its file's "# chip:" line).
+std::string provenance_comment(const json& result, const char* prefix, bool frame_from_chip) {
   std::string out;
   const auto line = [&](const std::string& text) { out += std::string(prefix) + text + "\n"; };
   if (result.contains("session_id")) line("session: " + comment_text(result["session_id"]));
   if (result.contains("label")) line("label: " + comment_text(result["label"]));
-  if (result.contains("chip")) line("chip: " + comment_text(result["chip"]));
+  if (result.contains("chip"))
+    line("chip: " + comment_text(result["chip"]) + chip_source_note(result, frame_from_chip));
   const auto found = result.find("bridge");
   if (found == result.end() || !found->is_object()) return out;
   const json& bridge = *found;
@@ -197,7 +223,8 @@ std::string provenance_comment(const json& result, const char* prefix) {
   return out;
 }
 
-std::string header_comment(const StoredCalibration& cal, const json& result, const char* prefix) {
+std::string header_comment(const StoredCalibration& cal, const json& result, const char* prefix,
+                           bool frame_from_chip = false) {
   std::string out;
   std::string version = "unknown";
   if (result.contains("magcal_version") && result.at("magcal_version").is_string()) {
@@ -210,7 +237,7 @@ std::string header_comment(const StoredCalibration& cal, const json& result, con
     out += std::string(prefix) +
            "verdict: " + result.at("quality").at("verdict").get<std::string>() + "\n";
   }
-  out += provenance_comment(result, prefix);
+  out += provenance_comment(result, prefix, frame_from_chip);
   return out;
 }
 
@@ -433,7 +460,10 @@ std::string render_ardupilot(const StoredCalibration& cal, const json& result,
   const Eigen::Matrix3d m = t * p.A * t.transpose();
   check_ardupilot_limits(ofs, m, p.field_radius);
   std::string out;
-  out += header_comment(cal, result, "# ");
+  // '#' starts a comment line of a .param file (AP_Param::parse_param_line skips it).
+  out += header_comment(
+      cal, result, "# ",
+      !options.driver && export_frame_depends_on_driver(ExportFormat::ardupilot, options.external));
   out +=
       "# ArduPilot parameters (Mission Planner .param file, NAME,VALUE) for the first compass;\n";
   out += "# use COMPASS_OFS2_/DIA2_/ODI2_/SCALE2/ORIENT2/EXTERN2 for the second.\n";
@@ -510,7 +540,11 @@ std::string render_px4(const StoredCalibration& cal, const json& result,
   }
   check_px4_limits(off, p.field_radius);
   std::string out;
-  out += header_comment(cal, result, "# ");
+  // '#' starts a comment line of an NSH script, as in PX4's own ROMFS init.d scripts that set
+  // parameters the same way.
+  out += header_comment(
+      cal, result, "# ",
+      !options.driver && export_frame_depends_on_driver(ExportFormat::px4, options.external));
   out += "# PX4 parameters for the first magnetometer calibration slot: paste into the PX4 shell\n";
   out += "# (MAVLink console). CAL_MAG0_ID must hold the sensor's device id.\n";
   out += std::string("# Frame: the ") + f.name + " driver's published axes (" + f.px4_range +

@@ -102,6 +102,7 @@ json result_to_json(const fit::FitResult& result, const ResultContext& context) 
         {"relative_stddev", checked(result.relative_stddev, "quality.relative_stddev")}}},
   };
   if (context.chip) out["chip"] = *context.chip;  // the exports' default driver
+  if (context.chip && context.chip_source) out["chip_source"] = to_string(*context.chip_source);
   return out;
 }
 

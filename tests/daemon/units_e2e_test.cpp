@@ -390,8 +390,8 @@ TEST(DaemonUnits, MotionCalLinesAreStoredInMicroteslaAndCountsIsRefusedAtStart) 
   ASSERT_TRUE(wait_until([&] { return session_samples(daemon) >= 600; }, 60s));
   ASSERT_EQ(daemon.post("/stop").status, 200);
   EXPECT_EQ(daemon.status()["units"], "uT");
-  // MotionCal lines do not name their chip: --chip's, said to be configured.
-  EXPECT_EQ(daemon.get("/samples").body.rfind("# chip: hmc5883l (configured)\nx_uT,y_uT,z_uT\n", 0),
+  // MotionCal lines do not name their chip, nor does --chip here: the default's, said so.
+  EXPECT_EQ(daemon.get("/samples").body.rfind("# chip: hmc5883l (default)\nx_uT,y_uT,z_uT\n", 0),
             0u);
   const auto fitted = daemon.post("/fit");
   ASSERT_EQ(fitted.status, 200) << fitted.body;
@@ -526,6 +526,38 @@ TEST(DaemonUnits, TheStoredSamplesFileNamesItsUnitAndOldFilesStillLoad) {
   EXPECT_EQ(read_text(file), text);
 }
 
+// Sessions saved by an older magcald still load and read as they did: "configured" stays
+// configured (that release wrote it for the default chip too: it cannot be told now), and one
+// saved before chip_source was kept has it null and its /samples line "(configured)", as then.
+TEST(DaemonUnits, OldSessionsChipSourceReadsAsItDidThen) {
+  const struct {
+    const char* saved;  // session.json's chip_source member, or none
+    json shown;         // /sessions/<id>'s chip_source
+  } cases[] = {{R"(, "chip_source": "configured")", "configured"}, {"", nullptr}};
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.saved);
+    TempDir state("magcal-units-old-chip");
+    const std::string id = "20261201-120000-1";
+    const auto dir = state.path() / "sessions" / id;
+    std::filesystem::create_directories(dir);
+    write_text(dir / "session.json",
+               std::string(R"({"id": "20261201-120000-1", "state": "stopped", "samples": 3,
+                   "units": "uT", "chip": "hmc5883l", "started_at": "2026-12-01T12:00:00Z",
+                   "stop_reason": "requested")") +
+                   c.saved + "}");
+    write_text(dir / "samples.csv", "x_uT,y_uT,z_uT\n1,2,3\n4,5,6\n7,8,9\n");
+    PtyPair pty;  // a device that sends nothing
+    DaemonConfig config;
+    config.args = {"--device", pty.slave_path()};
+    config.state_dir = state.path();
+    DaemonProcess daemon(config);
+    start_healthy(daemon);
+    EXPECT_EQ(daemon.get("/sessions/" + id).json()["chip_source"], c.shown);
+    EXPECT_EQ(daemon.get("/samples").body,
+              "# chip: hmc5883l (configured)\nx_uT,y_uT,z_uT\n1,2,3\n4,5,6\n7,8,9\n");
+  }
+}
+
 // A session keeps its unit and chip when magcald restarts with another --units and --chip:
 // /samples names the unit its rows are in (the session's, as its samples.csv), not the daemon's
 // new one, and a fit converts them from that unit and names the session's chip.
@@ -635,28 +667,61 @@ TEST(DaemonUnits, MagcalFitTakesTheDriverFromTheChipTheSamplesName) {
   EXPECT_EQ(told.err, "");
 }
 
-// Only a binary bridge identifies its chip; MotionCal and ascii lines do not. /samples says which:
-// "# chip: hmc5883l" from the binary simulator's frames, "# chip: hmc5883l (configured)" for a
-// text device (magcald's --chip), and `magcal fit --format px4` warns that the latter's frame is
-// a guess, as it does for a file naming no chip, while the former's is said without a word.
-TEST(DaemonUnits, TheSamplesChipLineSaysWhetherTheDeviceIdentifiedTheChip) {
+// Only a binary bridge identifies its chip; MotionCal and ascii lines do not. /samples says who
+// named it: "# chip: hmc5883l" from the binary simulator's frames, "(configured)" for a text
+// device whose chip the operator named (--chip, the config file's `chip =`, the sim spec's
+// chip=), "(default)" when nobody did. `magcal fit --format px4` warns that only the last's frame
+// is a guess, as it does for a file naming no chip. The daemon's own px4 export and result say
+// the same.
+TEST(DaemonUnits, TheSamplesChipLineSaysWhoNamedTheChip) {
+  TempDir scratch("magcal-chip-source");
+  const std::string conf = (scratch.path() / "magcald.conf").string();
+  write_text(conf, "chip = qmc5883l\n");
   struct Case {
-    const char* device;
+    std::vector<std::string> args;
     const char* format;  // /status device.format once detected
     const char* line;    // /samples' first line
     const char* source;  // the session's chip_source
+    const char* export_chip_line;
   };
   const Case cases[] = {
-      {"sim:rate=500,seed=5", "binary", "# chip: hmc5883l", "device"},
-      {"sim:format=ascii,rate=500,seed=5", "ascii", "# chip: hmc5883l (configured)", "configured"},
-      {"sim:format=motioncal,rate=500,seed=5", "motioncal", "# chip: hmc5883l (configured)",
-       "configured"},
+      {{"--device", "sim:rate=500,seed=5"},
+       "binary",
+       "# chip: hmc5883l",
+       "device",
+       "# chip: hmc5883l (identified by the device)"},
+      {{"--device", "sim:format=ascii,rate=500,seed=5"},
+       "ascii",
+       "# chip: hmc5883l (default)",
+       "default",
+       nullptr},
+      {{"--device", "sim:format=motioncal,rate=500,seed=5"},
+       "motioncal",
+       "# chip: hmc5883l (default)",
+       "default",
+       "# chip: hmc5883l (default: the device did not identify it; the frame may be wrong)"},
+      {{"--device", "sim:format=motioncal,rate=500,seed=5", "--chip", "hmc5883l"},
+       "motioncal",
+       "# chip: hmc5883l (configured)",
+       "configured",
+       "# chip: hmc5883l (configured: the device did not identify it)"},
+      {{"--device", "sim:format=motioncal,rate=500,seed=5", "--config", conf},
+       "motioncal",
+       "# chip: qmc5883l (configured)",
+       "configured",
+       "# chip: qmc5883l (configured: the device did not identify it)"},
+      {{"--device", "sim:format=motioncal,rate=500,seed=5,chip=hmc5883l"},
+       "motioncal",
+       "# chip: hmc5883l (configured)",
+       "configured",
+       "# chip: hmc5883l (configured: the device did not identify it)"},
   };
-  TempDir scratch("magcal-chip-source");
   for (const Case& c : cases) {
-    SCOPED_TRACE(c.device);
+    std::string args;
+    for (const std::string& arg : c.args) args += " " + arg;
+    SCOPED_TRACE(args);
     DaemonConfig config;
-    config.args = {"--device", c.device};
+    config.args = c.args;
     DaemonProcess daemon(config);
     start_healthy(daemon);
     ASSERT_TRUE(wait_until([&] { return daemon.status()["device"]["format"] == c.format; }, 20s));
@@ -667,24 +732,38 @@ TEST(DaemonUnits, TheSamplesChipLineSaysWhetherTheDeviceIdentifiedTheChip) {
     const auto samples = daemon.get("/samples");
     ASSERT_EQ(samples.status, 200);
     EXPECT_EQ(samples.body.substr(0, samples.body.find('\n')), c.line);
-    if (std::string(c.format) == "ascii") continue;  // counts: no autopilot export to write
-    const std::string csv = (scratch.path() / (std::string(c.format) + ".csv")).string();
+    if (c.export_chip_line == nullptr) continue;  // counts: no autopilot export to write
+    const std::string chip = std::string(c.line).substr(8, 8);  // "# chip: " NAME
+    const auto fitted = daemon.post("/fit");
+    ASSERT_EQ(fitted.status, 200) << fitted.body;
+    EXPECT_EQ(fitted.json()["chip"], chip);
+    EXPECT_EQ(fitted.json()["chip_source"], c.source);
+    const auto own = daemon.get("/result?format=px4");
+    ASSERT_EQ(own.status, 200) << own.body;
+    EXPECT_NE(own.body.find(std::string("\n") + c.export_chip_line + "\n"), std::string::npos)
+        << own.body;
+    const std::string csv = (scratch.path() / "samples.csv").string();
     write_text(csv, samples.body);
-    const RunResult fitted = run({MAGCAL_PATH, "fit", "--format", "px4", csv}, scratch.path());
-    ASSERT_EQ(fitted.exit_code, 0) << fitted.err;
-    EXPECT_NE(frame_line(fitted.out).find("the hmc5883l driver's"), std::string::npos);
-    if (std::string(c.source) == "device") {
-      EXPECT_EQ(fitted.err, "");
+    const RunResult offline = run({MAGCAL_PATH, "fit", "--format", "px4", csv}, scratch.path());
+    ASSERT_EQ(offline.exit_code, 0) << offline.err;
+    EXPECT_NE(frame_line(offline.out).find("the " + chip + " driver's"), std::string::npos);
+    EXPECT_NE(offline.out.find(std::string("\n") + c.export_chip_line + "\n"), std::string::npos)
+        << offline.out;
+    if (std::string(c.source) != "default") {
+      EXPECT_EQ(offline.err, "");
     } else {
-      EXPECT_NE(fitted.err.find("warning: the px4 export is written in the hmc5883l driver's "
-                                "frame, a guess: the file's chip is magcald's --chip, not "
-                                "identified by the device"),
+      EXPECT_NE(offline.err.find("warning: the px4 export is written in the hmc5883l driver's "
+                                 "frame, a guess: the file's chip is magcald's default, neither "
+                                 "identified by the device nor named by --chip"),
                 std::string::npos)
-          << fitted.err;
+          << offline.err;
       const RunResult told =
           run({MAGCAL_PATH, "fit", "--format", "px4", "--driver", "hmc5883l", csv}, scratch.path());
       EXPECT_EQ(told.exit_code, 0) << told.err;
       EXPECT_EQ(told.err, "") << "--driver settles it";
+      EXPECT_NE(told.out.find("\n# chip: hmc5883l (default: the device did not identify it)\n"),
+                std::string::npos)
+          << "the frame is --driver's, not the chip's: " << told.out;
     }
   }
 }
@@ -820,12 +899,12 @@ TEST(DaemonUnits, ADeviceSwappedAtTheSamePathIsNotTakenForTheOldOne) {
   const auto second = daemon.post("/start");
   ASSERT_EQ(second.status, 201) << second.body;
   EXPECT_EQ(second.json()["chip"], "hmc5883l");
-  EXPECT_EQ(second.json()["chip_source"], "configured");
+  EXPECT_EQ(second.json()["chip_source"], "default");
   pty->write(count_lines(50));
   ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 50; }, 10s));
   session = daemon.status()["session"];
   EXPECT_EQ(session["units"], "counts") << session.dump();
   EXPECT_EQ(session["chip"], "hmc5883l") << session.dump();
-  EXPECT_EQ(session["chip_source"], "configured") << session.dump();
+  EXPECT_EQ(session["chip_source"], "default") << session.dump();
   EXPECT_EQ(daemon.status()["device"]["format"], "ascii");
 }

@@ -684,24 +684,35 @@ TEST(SampleFile, ReadsArduinoSerialMonitorCopiesAndMotionCalRawLines) {
 }
 
 // The comment line magcald's GET /samples writes before its header names the chip, and says
-// whether only magcald's --chip names it; other comments name none.
-TEST(SampleFile, AChipCommentBeforeTheHeaderNamesTheSamplesChip) {
-  const SampleFile named = read(chip_comment_line("qmc5883l", false) + "x_uT,y_uT,z_uT\n1,2,3\n");
+// who named it when the device did not: magcald's --chip ("(configured)") or nobody, its default
+// ("(default)"); other comments name none.
+TEST(SampleFile, AChipCommentBeforeTheHeaderNamesTheSamplesChipAndWhoNamedIt) {
+  const SampleFile named =
+      read(chip_comment_line("qmc5883l", ChipSource::device) + "x_uT,y_uT,z_uT\n1,2,3\n");
+  EXPECT_EQ(chip_comment_line("qmc5883l", ChipSource::device), "# chip: qmc5883l\n");
   EXPECT_EQ(named.chip, "qmc5883l");
-  EXPECT_FALSE(named.chip_configured);
+  EXPECT_EQ(named.chip_source, ChipSource::device);
   EXPECT_EQ(named.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}}));
-  const SampleFile configured =
-      read(chip_comment_line("hmc5883l", true) + "x_uT,y_uT,z_uT\n1,2,3\n");
-  EXPECT_EQ(chip_comment_line("hmc5883l", true), "# chip: hmc5883l (configured)\n");
-  EXPECT_EQ(configured.chip, "hmc5883l");
-  EXPECT_TRUE(configured.chip_configured);
+  const struct {
+    ChipSource source;
+    const char* line;
+  } cases[] = {{ChipSource::configured, "# chip: hmc5883l (configured)\n"},
+               {ChipSource::fallback, "# chip: hmc5883l (default)\n"}};
+  for (const auto& c : cases) {
+    EXPECT_EQ(chip_comment_line("hmc5883l", c.source), c.line);
+    const SampleFile file = read(std::string(c.line) + "x_uT,y_uT,z_uT\n1,2,3\n");
+    EXPECT_EQ(file.chip, "hmc5883l") << c.line;
+    EXPECT_EQ(file.chip_source, c.source) << c.line;
+  }
+  // Not a source: the text stays the chip's name, which `magcal fit` warns is no driver's.
+  EXPECT_EQ(read("# chip: hmc5883l (spare)\nx_uT,y_uT,z_uT\n1,2,3\n").chip, "hmc5883l (spare)");
   EXPECT_EQ(read("# logged on bench 2\nx,y,z\n1,2,3\n").chip, "");
 }
 
 // What magcald's GET /samples sends: a chip line, the header naming the unit, `rows` samples.
-std::string samples_download(std::string_view chip, bool configured, Unit unit, int rows,
+std::string samples_download(std::string_view chip, ChipSource source, Unit unit, int rows,
                              int first = 0) {
-  std::string text = chip_comment_line(chip, configured) + axis_columns_header(unit) + "\n";
+  std::string text = chip_comment_line(chip, source) + axis_columns_header(unit) + "\n";
   for (int i = first; i < first + rows; ++i)
     text += std::to_string(i) + "," + std::to_string(-i) + ",0.5\n";
   return text;
@@ -712,15 +723,19 @@ std::string samples_download(std::string_view chip, bool configured, Unit unit, 
 // sensor, one export of one frame), and a chip named only after samples is taken with a
 // warning that says so.
 TEST(SampleFile, AChipLineAfterTheDataIsHonouredAndTwoChipsAreAnError) {
-  const std::string qmc = chip_comment_line("qmc5883l", false) + "x_uT,y_uT,z_uT\n1,2,3\n";
-  const std::string hmc = chip_comment_line("hmc5883l", false) + "x_uT,y_uT,z_uT\n4,5,6\n";
-  const SampleFile same = read(samples_download("qmc5883l", false, Unit::microtesla, 300) +
-                               samples_download("qmc5883l", true, Unit::microtesla, 300, 300));
+  const std::string qmc =
+      chip_comment_line("qmc5883l", ChipSource::device) + "x_uT,y_uT,z_uT\n1,2,3\n";
+  const std::string hmc =
+      chip_comment_line("hmc5883l", ChipSource::device) + "x_uT,y_uT,z_uT\n4,5,6\n";
+  const SampleFile same =
+      read(samples_download("qmc5883l", ChipSource::device, Unit::microtesla, 300) +
+           samples_download("qmc5883l", ChipSource::fallback, Unit::microtesla, 300, 300) +
+           samples_download("qmc5883l", ChipSource::configured, Unit::microtesla, 300, 600));
   EXPECT_EQ(same.chip, "qmc5883l");
-  EXPECT_TRUE(same.chip_configured) << "identified only when every line says so";
-  EXPECT_EQ(same.sample_count, 600u);
-  EXPECT_EQ(same.samples.back(), Eigen::Vector3d(599, -599, 0.5));
-  EXPECT_EQ(same.ignored_lines, 1u) << "the second header";
+  EXPECT_EQ(same.chip_source, ChipSource::fallback) << "the least trusted line's source";
+  EXPECT_EQ(same.sample_count, 900u);
+  EXPECT_EQ(same.samples.back(), Eigen::Vector3d(899, -899, 0.5));
+  EXPECT_EQ(same.ignored_lines, 2u) << "the second and third headers";
   EXPECT_EQ(same.unit, Unit::microtesla);
   EXPECT_TRUE(same.warnings.empty()) << same.warnings[0];
   try {
@@ -751,8 +766,8 @@ TEST(SampleFile, AHeaderRepeatedAfterTheDataIsReadPastUnlessItNamesAnotherUnit) 
             (std::vector<Eigen::Vector3d>{{1.5, 2, 3}, {4, 5, 6.5}}));
   for (const bool skip_bad : {false, true}) {
     try {
-      read(samples_download("qmc5883l", false, Unit::microtesla, 300) +
-               samples_download("qmc5883l", false, Unit::milligauss, 300),
+      read(samples_download("qmc5883l", ChipSource::device, Unit::microtesla, 300) +
+               samples_download("qmc5883l", ChipSource::device, Unit::milligauss, 300),
            {}, skip_bad);
       ADD_FAILURE() << "read samples in uT and mG as one unit";
     } catch (const SampleFileError& error) {

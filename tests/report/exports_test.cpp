@@ -478,5 +478,49 @@ TEST(SymmetricSoftIron, IsThePrincipalRootOfKtK) {
             kRoundOff * symmetric_test_K().norm());
 }
 
+// The autopilot files say who named the chip their frame was taken from, in a '#' line both
+// formats skip: the device, the operator (magcald's --chip), or nobody (its default), and only
+// then, for px4 whose frame differs by driver, that the frame may be wrong. A driver option sets
+// the frame itself. The line stays under the 99 bytes ArduPilot's defaults-file loader reads a
+// line in (a longer one's rest would be parsed as a parameter).
+TEST(AutopilotExports, TheChipLineSaysWhoNamedTheChip) {
+  const auto chip_line = [](ChipSource source, ExportFormat format, ExportOptions options = {}) {
+    fit::FitResult result;
+    result.model = fit::Model::full;
+    result.K = symmetric_test_K() * 5;  // DIA near 1: inside ArduPilot's limits
+    result.b = Eigen::Vector3d(-6.316, -20.961, -3.862);
+    result.field_radius = 48;
+    result.target_field = 1;
+    result.verdict = fit::Verdict::good;
+    ResultContext context;
+    context.units = Units::microtesla;
+    context.chip = "hmc5883l";
+    context.chip_source = source;
+    const json j = result_to_json(result, context);
+    EXPECT_EQ(j.at("chip_source"), to_string(source));
+    const std::string text = render_export(j, format, options);
+    const std::size_t at = text.find("# chip: ");
+    if (at == std::string::npos) return std::string();
+    const std::string line = text.substr(at, text.find('\n', at) - at);
+    EXPECT_LT(line.size(), 99u) << line;
+    return line;
+  };
+  EXPECT_EQ(chip_line(ChipSource::device, ExportFormat::px4),
+            "# chip: hmc5883l (identified by the device)");
+  EXPECT_EQ(chip_line(ChipSource::configured, ExportFormat::px4),
+            "# chip: hmc5883l (configured: the device did not identify it)");
+  EXPECT_EQ(chip_line(ChipSource::fallback, ExportFormat::px4),
+            "# chip: hmc5883l (default: the device did not identify it; the frame may be wrong)");
+  ExportOptions told;
+  told.driver = Driver::hmc5883l;
+  EXPECT_EQ(chip_line(ChipSource::fallback, ExportFormat::px4, told),
+            "# chip: hmc5883l (default: the device did not identify it)");
+  // ArduPilot's drivers share one frame: the chip does not decide it.
+  EXPECT_EQ(chip_line(ChipSource::fallback, ExportFormat::ardupilot),
+            "# chip: hmc5883l (default: the device did not identify it)");
+  EXPECT_EQ(chip_line(ChipSource::device, ExportFormat::ardupilot),
+            "# chip: hmc5883l (identified by the device)");
+}
+
 }  // namespace
 }  // namespace magcal::report

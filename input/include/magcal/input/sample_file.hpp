@@ -17,6 +17,7 @@
 
 #include <Eigen/Core>
 
+#include "magcal/chip_source.hpp"
 #include "magcal/units.hpp"
 
 namespace magcal::input {
@@ -55,19 +56,22 @@ struct SampleFile {
   // header: the exports' driver frame depends on it), empty when none does. A file whose lines
   // name two chips is an error.
   std::string chip;
-  // The line says "(configured)": the chip is magcald's --chip, not one the device identified
-  // (a text device does not say which chip it reads), so a frame taken from it is a guess.
-  bool chip_configured = false;
+  // Where the line says the chip came from (magcal/chip_source.hpp): no suffix for one the
+  // device identified, "(configured)" for magcald's --chip, "(default)" for its default, a guess.
+  // Lines that differ: the least trusted.
+  ChipSource chip_source = ChipSource::device;
 };
 
 // The comment line naming the samples' chip, as magcald's GET /samples writes it before its
-// header and the reader takes it into SampleFile::chip: "# chip: qmc5883l\n" for a chip the
-// device identified, "# chip: hmc5883l (configured)\n" for one only magcald's --chip names.
+// header and the reader takes it into SampleFile::chip and chip_source: "# chip: qmc5883l\n" for
+// a chip the device identified, "# chip: hmc5883l (configured)\n" for one only magcald's --chip
+// names, "# chip: hmc5883l (default)\n" for its default.
 inline constexpr std::string_view kChipCommentPrefix = "# chip: ";
-inline constexpr std::string_view kChipConfiguredSuffix = "(configured)";
-inline std::string chip_comment_line(std::string_view chip, bool configured) {
+inline std::string chip_comment_line(std::string_view chip, ChipSource source) {
   return std::string(kChipCommentPrefix) + std::string(chip) +
-         (configured ? " " + std::string(kChipConfiguredSuffix) : std::string()) + "\n";
+         (source == ChipSource::device ? std::string()
+                                       : " (" + std::string(to_string(source)) + ")") +
+         "\n";
 }
 
 // Error with the 1-based line number it concerns (0 when not about one line).

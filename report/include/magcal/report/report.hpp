@@ -17,6 +17,7 @@
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>
 
+#include "magcal/chip_source.hpp"
 #include "magcal/fit/fit.hpp"
 
 namespace magcal::report {
@@ -28,6 +29,8 @@ struct ResultContext {
   std::size_t skipped_lines = 0;    // input lines skipped by --skip-bad
   Units units = Units::unknown;     // unit of the input samples, written as "units" in the JSON
   std::optional<std::string> chip;  // the chip in the frames ("hmc5883l"...), written as "chip"
+  // Who named it (the device, the operator, nobody), written as "chip_source" beside it.
+  std::optional<ChipSource> chip_source;
 };
 
 // The one units vocabulary (magcal/units.hpp): to_string gives "counts", "uT", "gauss", "mG" or
