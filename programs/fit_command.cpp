@@ -192,6 +192,11 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
         "--low-memory reads FILE again for each pass of the fit, and stdin cannot be read again");
   if (options.low_memory && !options.prior.empty())
     throw cli::UsageError("--low-memory cannot be used with --prior (its fit holds the samples)");
+  // Refused, not dropped, as magcald's /result refuses ?driver= without an autopilot format: an
+  // option the output does not use would read as if it had been taken.
+  if (const std::string why = unused_export_options(options.format, options.export_options);
+      !why.empty() && !options.help)
+    throw cli::UsageError(why);
   return options;
 }
 

@@ -612,6 +612,34 @@ TEST_F(FitCommand, EveryExportFormatIsPrinted) {
   EXPECT_EQ(run({"--format", "px4", "--orient", "38", kBazhin}).exit_status, 2);
 }
 
+// --driver, --external and --orient set an autopilot's frame: with an output in the datasheet's
+// axes (json, the default, or c) they would be dropped as if taken, so they are a usage error
+// naming the option and the formats that take it, as magcald's 400 for ?driver= without one.
+TEST_F(FitCommand, ExportOptionsWithoutAnAutopilotFormatAreAUsageError) {
+  const struct {
+    std::vector<std::string> args;
+    const char* message;
+  } cases[] = {
+      {{"--driver", "qmc5883l"},
+       "--driver applies only to the ardupilot, px4 exports, not to json"},
+      {{"--format", "json", "--external"},
+       "--external applies only to the ardupilot, px4 exports, not to json"},
+      {{"--format", "c", "--orient", "2", "--driver", "hmc5883l"},
+       "--driver, --orient apply only to the ardupilot, px4 exports, not to c"},
+  };
+  for (const auto& c : cases) {
+    std::vector<std::string> args = c.args;
+    args.push_back(kBazhin);
+    const RunResult r = run(args);
+    EXPECT_EQ(r.exit_status, 2) << c.message;
+    EXPECT_TRUE(r.out.empty()) << r.out;
+    EXPECT_NE(r.err.find(c.message), std::string::npos) << r.err;
+  }
+  const RunResult taken = run({"--format", "ardupilot", "--units", "gauss", "--columns", "4,5,6",
+                               "--driver", "qmc5883l", "--orient", "2", kCkExplorer});
+  EXPECT_EQ(taken.exit_status, 0) << taken.err;
+}
+
 // The C export compiles as C and, applied as its comment says, calibrates a sample as the
 // result JSON's K and b do.
 TEST_F(FitCommand, CExportCompilesAndCalibratesLikeTheJson) {
