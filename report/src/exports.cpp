@@ -6,17 +6,32 @@
 //   AP_Compass_HMC5843::_read_sample gives (-x, y, -z) at 1000/1090 mG per count (it sets the
 //   chip to 1.3 Ga itself), AP_Compass_QMC5883L::timer gives (-x, y, -z) at 1000/3000 mG per count
 //   (8 G range); both then rotate by ROTATION_YAW_90 when the compass is external.
-//   AP_Compass_Backend::accumulate_sample then calls rotate_field (COMPASS_ORIENT for an external
-//   compass, AHRS_ORIENTATION for an internal one) and only then correct_field:
+//   AP_Compass_Backend::rotate_field (from accumulate_sample) then rotates by the board's
+//   MAG_BOARD_ORIENTATION (ROTATION_NONE unless a board defines it), by state.rotation, the
+//   rotation the backend was probed with (set_rotation in the driver's init), and last by
+//   COMPASS_ORIENT (external) or AHRS_ORIENTATION (internal); only then correct_field:
 //   `mag += offsets; mag *= scale_factor (COMPASS_SCALE); mag = mat * mag;` with
 //   mat = [[DIA_X, ODI_X, ODI_Y], [ODI_X, DIA_Y, ODI_Z], [ODI_Y, ODI_Z, DIA_Z]].
-//   So in the rotated frame T m: field = M (T m + OFS) with OFS = -T b (mG), M = T A T^T.
+//   Compass::_probe_external_i2c_compasses probes an external HMC5843 with ROTATION_ROLL_180 and
+//   a QMC5883L with HAL_COMPASS_QMC5883L_ORIENTATION_EXTERNAL (ROTATION_ROLL_180 unless the
+//   board's hwdef defines it). An internal compass is probed by the board (HAL_MAG_PROBE_LIST
+//   from its hwdef COMPASS lines, or a board-type case): this file cannot know that rotation and
+//   takes ROTATION_NONE. So in the rotated frame T m: field = M (T m + OFS) with OFS = -T b (mG),
+//   M = T A T^T. CompassCalibrator fits the samples publish_raw_field hands it, the same T m.
+//   AP_Compass_HMC5843::read passes its per-axis positive-bias self-test gain (_scaling, from
+//   _calibrate; 1 when the self-test fails) to drain_accumulated_samples, which multiplies the
+//   already corrected field by it. The calibrator never sees that gain, so DIA/ODI hold the
+//   same soft iron as ArduPilot's own calibration would, and the field the EKF gets is that
+//   gain times the one the file describes, as it is after an onboard calibration.
 //   CompassCalibrator::fit_acceptable() accepts DIA in (0.2, 5), |ODI| < 1, |OFS| below
 //   COMPASS_OFFS_MAX (default 1800 mG) and a field radius in (150, 950) mG; COMPASS_SCALE is
 //   only applied within 0.85..1.4, so 1 is written over any leftover value.
 // - PX4. The driver remaps and publishes gauss: HMC5883::collect gives (-y, x, z) for an
 //   external and (y, -x, z) for an internal sensor at its default 1.9 Ga (1/820 G per count);
-//   QMC5883L::RunImpl gives (x, -y, -z) at +-2 G (1/12000 G per count).
+//   QMC5883L::RunImpl gives (x, -y, -z) at +-2 G (1/12000 G per count). PX4Magnetometer::update
+//   then rotates by the driver's start option -R (hmc5883_main, qmc5883l_main; default
+//   ROTATION_NONE, which this file takes: a board whose rc script starts the driver with -R N
+//   publishes in a frame rotated by N, and this file does not fit it).
 //   calibration::Magnetometer::Correct applies `_rotation * (_scale * (data - _offset))`:
 //   the correction works in the driver's frame D m, the rotation (CAL_MAG0_ROT for an external
 //   sensor; SENS_BOARD_ROT for an internal one, whose CAL_MAG0_ROT PX4 forces to -1) after it.
@@ -30,6 +45,7 @@
 #include <cstdio>
 #include <initializer_list>
 #include <limits>
+#include <optional>
 #include <string>
 
 #include <Eigen/Eigenvalues>
@@ -253,26 +269,47 @@ Eigen::Matrix3d axes(std::initializer_list<double> rows) {
   return m;
 }
 
-// One row per autopilot driver: its axis change of the datasheet axes, the gain it sets, and
-// the sources they are read from (the file's top comment).
+// An ArduPilot Rotation value with the name its source spells it by, for the file's comment.
+struct NamedRotation {
+  int value;
+  const char* name;
+};
+
+// One row per autopilot driver: its axis change of the datasheet axes, the gain it sets, the
+// rotations ArduPilot adds for an external compass, and the sources they are read from (the
+// file's top comment).
 struct DriverFacts {
   Driver driver;
   const char* name;
-  Eigen::Matrix3d ardupilot_axes;  // (-x, y, -z) for both chips
-  const char* ardupilot_range;     // the gain the ArduPilot driver sets
-  Eigen::Matrix3d px4_external;    // HMC5883::collect external / QMC5883L::RunImpl
+  Eigen::Matrix3d ardupilot_axes;          // (-x, y, -z) for both chips
+  const char* ardupilot_range;             // the gain the ArduPilot driver sets
+  NamedRotation ardupilot_external_turn;   // the driver's own `if (is_external) rotate`
+  NamedRotation ardupilot_external_probe;  // Compass::_probe_external_i2c_compasses
+  Eigen::Matrix3d px4_external;            // HMC5883::collect external / QMC5883L::RunImpl
   Eigen::Matrix3d px4_internal;
   const char* px4_range;
 };
 
 const std::array<DriverFacts, 2>& driver_table() {
   static const std::array<DriverFacts, 2> table = {{
-      {Driver::hmc5883l, "hmc5883l", axes({-1, 0, 0, 0, 1, 0, 0, 0, -1}),
-       "1.3 Ga, 1090 LSB/G (1000/1090 mG per count)", axes({0, -1, 0, 1, 0, 0, 0, 0, 1}),
-       axes({0, 1, 0, -1, 0, 0, 0, 0, 1}), "1.9 Ga, 820 LSB/G (1/820 G per count)"},
-      {Driver::qmc5883l, "qmc5883l", axes({-1, 0, 0, 0, 1, 0, 0, 0, -1}),
-       "8 G, 3000 LSB/G (1000/3000 mG per count)", axes({1, 0, 0, 0, -1, 0, 0, 0, -1}),
-       axes({1, 0, 0, 0, -1, 0, 0, 0, -1}), "2 G, 12000 LSB/G (1/12000 G per count)"},
+      {Driver::hmc5883l,
+       "hmc5883l",
+       axes({-1, 0, 0, 0, 1, 0, 0, 0, -1}),
+       "1.3 Ga, 1090 LSB/G (1000/1090 mG per count)",
+       {2, "ROTATION_YAW_90"},
+       {8, "ROTATION_ROLL_180"},
+       axes({0, -1, 0, 1, 0, 0, 0, 0, 1}),
+       axes({0, 1, 0, -1, 0, 0, 0, 0, 1}),
+       "1.9 Ga, 820 LSB/G (1/820 G per count)"},
+      {Driver::qmc5883l,
+       "qmc5883l",
+       axes({-1, 0, 0, 0, 1, 0, 0, 0, -1}),
+       "8 G, 3000 LSB/G (1000/3000 mG per count)",
+       {2, "ROTATION_YAW_90"},
+       {8, "ROTATION_ROLL_180 (HAL_COMPASS_QMC5883L_ORIENTATION_EXTERNAL's default)"},
+       axes({1, 0, 0, 0, -1, 0, 0, 0, -1}),
+       axes({1, 0, 0, 0, -1, 0, 0, 0, -1}),
+       "2 G, 12000 LSB/G (1/12000 G per count)"},
   }};
   return table;
 }
@@ -281,6 +318,15 @@ const DriverFacts& facts(Driver driver) {
   for (const DriverFacts& row : driver_table())
     if (row.driver == driver) return row;
   return driver_table()[0];
+}
+
+// Datasheet axes -> the frame rotate_field leaves before COMPASS_ORIENT / AHRS_ORIENTATION:
+// driver axes, then for an external compass the driver's YAW_90 and the probe's rotation. An
+// internal compass's probe rotation is the board's; ROTATION_NONE is assumed.
+Eigen::Matrix3d ardupilot_sensor_frame(const DriverFacts& f, bool external) {
+  if (!external) return f.ardupilot_axes;
+  return rotation_matrix(f.ardupilot_external_probe.value) *
+         rotation_matrix(f.ardupilot_external_turn.value) * f.ardupilot_axes;
 }
 
 // ArduPilot's acceptance limits (CompassCalibrator::fit_acceptable, Compass OFFS_MAX default).
@@ -424,11 +470,10 @@ std::string render_ardupilot(const StoredCalibration& cal, const json& result,
   const PhysicalCalibration p = physical(cal, Unit::milligauss, "ArduPilot");
   const Driver driver = driver_for(options, result);
   const DriverFacts& f = facts(driver);
-  // Datasheet axes -> the frame correct_field works in: driver axes, YAW_90 when external,
-  // then COMPASS_ORIENT (external) or AHRS_ORIENTATION (internal).
-  const Eigen::Matrix3d t = rotation_matrix(options.orient) *
-                            (options.external ? rotation_matrix(2) : Eigen::Matrix3d::Identity()) *
-                            f.ardupilot_axes;
+  // Datasheet axes -> the frame correct_field works in: the sensor frame, then COMPASS_ORIENT
+  // (external) or AHRS_ORIENTATION (internal).
+  const Eigen::Matrix3d t =
+      rotation_matrix(options.orient) * ardupilot_sensor_frame(f, options.external);
   const Eigen::Vector3d ofs = -(t * p.b);  // ArduPilot adds OFS
   const Eigen::Matrix3d m = t * p.A * t.transpose();
   check_ardupilot_limits(ofs, m, p.field_radius);
@@ -437,18 +482,32 @@ std::string render_ardupilot(const StoredCalibration& cal, const json& result,
   out +=
       "# ArduPilot parameters (Mission Planner .param file, NAME,VALUE) for the first compass;\n";
   out += "# use COMPASS_OFS2_/DIA2_/ODI2_/SCALE2/ORIENT2/EXTERN2 for the second.\n";
-  out +=
-      std::string("# Frame: the ") + f.name + " driver (" + f.ardupilot_range + ", axes " +
-      "(-x, y, -z) of the datasheet's)" +
-      (options.external ? ", external (ROTATION_YAW_90)" : ", internal") + ", orientation " +
-      std::to_string(options.orient) +
-      (options.external ? " (COMPASS_ORIENT)" : " (the board's AHRS_ORIENTATION, not set here)") +
-      ".\n";
+  out += std::string("# Frame: the ") + f.name + " driver (" + f.ardupilot_range + ", axes " +
+         "(-x, y, -z) of the datasheet's)";
+  if (options.external) {
+    out += std::string(", external: the driver's ") + f.ardupilot_external_turn.name +
+           ", then\n# " + f.ardupilot_external_probe.name +
+           ", the rotation Compass::_probe_external_i2c_compasses probes it with,\n" +
+           "# then orientation " + std::to_string(options.orient) + " (COMPASS_ORIENT).\n";
+    out += "# A board whose hwdef probes this compass with another rotation needs another file.\n";
+  } else {
+    out += ", internal, probed with ROTATION_NONE,\n# then orientation " +
+           std::to_string(options.orient) + " (the board's AHRS_ORIENTATION, not set here).\n";
+    out +=
+        "# A board may probe its internal compass rotated (its hwdef COMPASS lines,\n"
+        "# HAL_MAG_PROBE_LIST): then export with orient = that rotation followed by\n"
+        "# AHRS_ORIENTATION (probed ROTATION_YAW_270, AHRS_ORIENTATION 0: orient 6).\n";
+  }
   out += "# ArduPilot applies field = M (raw + OFS) * COMPASS_SCALE after that rotation, raw in\n";
   out +=
       "# milligauss, M = [[DIA_X, ODI_X, ODI_Y], [ODI_X, DIA_Y, ODI_Z], [ODI_Y, ODI_Z, DIA_Z]]\n";
   out += "# (AP_Compass_Backend::correct_field). OFS in mG; |field| ~ " +
          number_text(p.field_radius) + " mG.\n";
+  if (driver == Driver::hmc5883l) {
+    out +=
+        "# AP_Compass_HMC5843 then multiplies the corrected field by its self-test gain per\n"
+        "# axis (_scaling), as it does after ArduPilot's own calibration: not in these values.\n";
+  }
   out += form_note(cal, p, "# ");
   out += param_line_ardupilot("COMPASS_OFS_X", ofs[0]);
   out += param_line_ardupilot("COMPASS_OFS_Y", ofs[1]);
@@ -559,13 +618,13 @@ std::string driver_names() {
 }
 
 bool export_frame_depends_on_driver(ExportFormat format, bool external) {
-  const auto frame = [format, external](const DriverFacts& row) -> const Eigen::Matrix3d* {
-    if (format == ExportFormat::ardupilot) return &row.ardupilot_axes;
-    if (format == ExportFormat::px4) return external ? &row.px4_external : &row.px4_internal;
-    return nullptr;  // json and c are in the datasheet's axes
+  const auto frame = [format, external](const DriverFacts& row) -> std::optional<Eigen::Matrix3d> {
+    if (format == ExportFormat::ardupilot) return ardupilot_sensor_frame(row, external);
+    if (format == ExportFormat::px4) return external ? row.px4_external : row.px4_internal;
+    return std::nullopt;  // json and c are in the datasheet's axes
   };
-  const Eigen::Matrix3d* first = frame(driver_table()[0]);
-  if (first == nullptr) return false;
+  const std::optional<Eigen::Matrix3d> first = frame(driver_table()[0]);
+  if (!first) return false;
   return std::any_of(driver_table().begin(), driver_table().end(),
                      [&](const DriverFacts& row) { return *frame(row) != *first; });
 }

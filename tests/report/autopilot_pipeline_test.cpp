@@ -128,9 +128,26 @@ std::map<std::string, double> parse_params(const std::string& text, bool px4) {
   return out;
 }
 
+// The rotation each ArduPilot backend is probed with (state.rotation, set_rotation in the
+// driver's init): Compass::_probe_external_i2c_compasses passes ROTATION_ROLL_180 for an
+// external HMC5843 and HAL_COMPASS_QMC5883L_ORIENTATION_EXTERNAL (default ROTATION_ROLL_180)
+// for a QMC5883L. An internal compass is probed by the board's hwdef; the export takes
+// ROTATION_NONE for it, and so does this model.
+int ardupilot_probe_rotation(protocol::Chip chip, bool external) {
+  if (!external) return 0;
+  switch (chip) {
+    case protocol::Chip::hmc5883l:
+    case protocol::Chip::qmc5883l:
+      return 8;  // ROTATION_ROLL_180
+  }
+  return 0;
+}
+
 // AP_Compass_HMC5843::_read_sample / AP_Compass_QMC5883L::timer, then the external YAW_90,
 // AP_Compass_Backend::rotate_field and correct_field. `field_g` in datasheet axes, gauss; the
-// chip runs at the gain the ArduPilot driver sets, so counts = gauss * its LSB/G.
+// chip runs at the gain the ArduPilot driver sets, so counts = gauss * its LSB/G. The HMC5843's
+// self-test gain (_scaling, applied in drain_accumulated_samples after correct_field) is left
+// out: the calibrator never sees it, so no export can hold it.
 Eigen::Vector3d ardupilot_apply(const std::map<std::string, double>& p, protocol::Chip chip,
                                 bool external, int orient, const Eigen::Vector3d& field_g) {
   const bool hmc = chip == protocol::Chip::hmc5883l;
@@ -140,7 +157,9 @@ Eigen::Vector3d ardupilot_apply(const std::map<std::string, double>& p, protocol
   Eigen::Vector3d mag(-counts.x(), counts.y(), -counts.z());  // _mag_x = -rx, _mag_z = -rz
   mag *= gain_scale;
   if (external) mag = rotate(2, mag);  // is_external: raw_field.rotate(ROTATION_YAW_90)
-  // rotate_field: external -> COMPASS_ORIENT; internal -> AHRS_ORIENTATION (the same value here)
+  // rotate_field: MAG_BOARD_ORIENTATION (ROTATION_NONE on the boards modelled), state.rotation,
+  // then external -> COMPASS_ORIENT; internal -> AHRS_ORIENTATION (the same value here)
+  mag = rotate(ardupilot_probe_rotation(chip, external), mag);
   mag = rotate(external ? static_cast<int>(p.at("COMPASS_ORIENT")) : orient, mag);
   // correct_field
   mag += Eigen::Vector3d(p.at("COMPASS_OFS_X"), p.at("COMPASS_OFS_Y"), p.at("COMPASS_OFS_Z"));
@@ -188,7 +207,7 @@ Eigen::Vector3d carried(bool ardupilot, protocol::Chip chip, bool external, int 
   if (ardupilot) {
     v = Eigen::Vector3d(-c.x(), c.y(), -c.z());
     if (external) v = rotate(2, v);
-    return rotate(orient, v);
+    return rotate(orient, rotate(ardupilot_probe_rotation(chip, external), v));
   }
   if (chip == protocol::Chip::hmc5883l) {
     v = external ? Eigen::Vector3d(-c.y(), c.x(), c.z()) : Eigen::Vector3d(c.y(), -c.x(), c.z());

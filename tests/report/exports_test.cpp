@@ -247,6 +247,30 @@ TEST(ArdupilotExport, OffsetsAreMinusBInMilligaussAndTheMatrixIsKTimesTheRadius)
   }
 }
 
+// An external compass: the driver's YAW_90, then ROTATION_ROLL_180, the rotation
+// Compass::_probe_external_i2c_compasses probes either chip with, take (-x, y, -z) to
+// (-y, x, z), so OFS = (b_y, -b_x, -b_z) in mG, worked out here by hand (the chain without
+// the probe rotation gave (b_y, b_x, b_z)).
+TEST(ArdupilotExport, AnExternalCompassIsCorrectedInTheFrameItsProbeRotationLeaves) {
+  const Eigen::Matrix3d K = symmetric_test_K() * 5;
+  const Eigen::Vector3d b(-6.316, -20.961, -3.862);  // uT
+  for (const Driver driver : {Driver::hmc5883l, Driver::qmc5883l}) {
+    SCOPED_TRACE(to_string(driver));
+    ExportOptions options;
+    options.driver = driver;
+    options.external = true;
+    const std::string text = render_export(result_json_for(K, b, 48.0, Units::microtesla),
+                                           ExportFormat::ardupilot, options);
+    EXPECT_NE(text.find("ROTATION_ROLL_180"), std::string::npos) << text;
+    const auto p = parse_params(text);
+    EXPECT_NEAR(p.at("COMPASS_OFS_X"), -209.61, 1e-6);
+    EXPECT_NEAR(p.at("COMPASS_OFS_Y"), 63.16, 1e-6);
+    EXPECT_NEAR(p.at("COMPASS_OFS_Z"), 38.62, 1e-6);
+    EXPECT_EQ(p.at("COMPASS_EXTERNAL"), 1);
+    EXPECT_EQ(p.at("COMPASS_ORIENT"), 0);
+  }
+}
+
 TEST(ArdupilotExport, UpperFormBecomesTheSymmetricMatrixOfTheSameEllipsoid) {
   const Eigen::Matrix3d K = upper_test_K();
   const Eigen::Vector3d b(-63.16, -209.61, -38.62);
