@@ -306,7 +306,7 @@ const std::array<DriverFacts, 2>& driver_table() {
        axes({-1, 0, 0, 0, 1, 0, 0, 0, -1}),
        "8 G, 3000 LSB/G (1000/3000 mG per count)",
        {2, "ROTATION_YAW_90"},
-       {8, "ROTATION_ROLL_180 (HAL_COMPASS_QMC5883L_ORIENTATION_EXTERNAL's default)"},
+       {8, "HAL_COMPASS_QMC5883L_ORIENTATION_EXTERNAL, by default ROTATION_ROLL_180"},
        axes({1, 0, 0, 0, -1, 0, 0, 0, -1}),
        axes({1, 0, 0, 0, -1, 0, 0, 0, -1}),
        "2 G, 12000 LSB/G (1/12000 G per count)"},
@@ -483,15 +483,15 @@ std::string render_ardupilot(const StoredCalibration& cal, const json& result,
       "# ArduPilot parameters (Mission Planner .param file, NAME,VALUE) for the first compass;\n";
   out += "# use COMPASS_OFS2_/DIA2_/ODI2_/SCALE2/ORIENT2/EXTERN2 for the second.\n";
   out += std::string("# Frame: the ") + f.name + " driver (" + f.ardupilot_range + ", axes " +
-         "(-x, y, -z) of the datasheet's)";
+         "(-x, y, -z) of the datasheet's),\n#";
   if (options.external) {
-    out += std::string(", external: the driver's ") + f.ardupilot_external_turn.name +
-           ", then\n# " + f.ardupilot_external_probe.name +
-           ", the rotation Compass::_probe_external_i2c_compasses probes it with,\n" +
-           "# then orientation " + std::to_string(options.orient) + " (COMPASS_ORIENT).\n";
+    out += std::string(" external: the driver's ") + f.ardupilot_external_turn.name +
+           ", then the rotation Compass::_probe_external_i2c_compasses\n# probes it with, " +
+           f.ardupilot_external_probe.name + ",\n# then orientation " +
+           std::to_string(options.orient) + " (COMPASS_ORIENT).\n";
     out += "# A board whose hwdef probes this compass with another rotation needs another file.\n";
   } else {
-    out += ", internal, probed with ROTATION_NONE,\n# then orientation " +
+    out += " internal, probed with ROTATION_NONE, then orientation " +
            std::to_string(options.orient) + " (the board's AHRS_ORIENTATION, not set here).\n";
     out +=
         "# A board may probe its internal compass rotated (its hwdef COMPASS lines,\n"
