@@ -43,8 +43,9 @@ constexpr const char* kFitAbout =
     "Input: one sample per line, numbers separated by commas and/or whitespace, or by ';' (then\n"
     "commas are decimal commas: \"1,5;2,5;3,5\"); every data line has as many fields as the\n"
     "first, and decimal commas between blanks (\"1,5 2,5 3,5\") are an error. Lines starting\n"
-    "with '#', blank lines, metadata lines before the header (fewer than three numbers) and the\n"
-    "header (a line without numbers) are skipped; a header naming magnetometer columns (mx,\n"
+    "with '#', blank lines, metadata lines before the header (fewer than three numbers), a\n"
+    "sketch's banner before the data ('Max Value: 800.00 uT', '-----') and the header (a line\n"
+    "without numbers) are skipped; a header naming magnetometer columns (mx,\n"
     "mag_x, magX, ...) selects them; magcald's x_uT,y_uT,z_uT (or _gauss, _mG, _counts, from\n"
     "GET /samples) also sets the unit, as MotionCal 'Raw:' lines set uT: a --units that\n"
     "contradicts it is an error; its \"# chip: NAME\" line before the header is the exports'\n"
@@ -55,7 +56,9 @@ constexpr const char* kFitAbout =
     "('12:01:02.345 -> '), MotionCal 'Raw:' lines, JSON lines ({\"mx\": ..} or {\"mag\": [..]}),\n"
     "lines with axis labels as magcal decode reads them ('X: 12  Y: -5  Z: 300', 'x=12 y=-5\n"
     "z=300', 'Mag: 12, -5, 300'; values as written, in --units; not mixed with other data\n"
-    "lines), and gzip files (FILE ending in .gz).\n";
+    "lines; a line of another tag, 'Acc: ..' among 'Mag: ..', is a bad line when on at most 1\n"
+    "line in 100 (a serial glitch: --skip-bad skips it), else two sensors, an error), and gzip\n"
+    "files (FILE ending in .gz).\n";
 
 struct FitCommandOptions {
   fit::FitOptions fit;

@@ -546,6 +546,25 @@ std::optional<std::string_view> record_tag(std::string_view line) {
   return line.substr(0, i);
 }
 
+// A banner line of a sketch's setup, "Max Value: 800.00 uT", "Driver Ver: 1" (Adafruit's sensor
+// sketches): a label of words (letters, digits, blanks, from a letter) closed by ':', then one
+// or two numbers (a line without numbers is a header), or a rule ("-----", "=====") around
+// them. No data line is either.
+bool is_banner_line(std::string_view line) {
+  constexpr std::size_t kMinRule = 3;
+  if (line.size() >= kMinRule && line.find_first_not_of(line[0]) == std::string_view::npos &&
+      std::string_view("-=*_~").find(line[0]) != std::string_view::npos)
+    return true;
+  const std::size_t colon = line.find(':');
+  if (colon == std::string_view::npos || line.empty() || !is_ascii_letter(line[0])) return false;
+  for (const char c : line.substr(0, colon))
+    if (!is_ascii_letter(c) && !is_digit(c) && !is_blank(c)) return false;
+  std::vector<std::string_view> rest;
+  split_fields(line.substr(colon + 1), rest);
+  const auto numbers = std::count_if(rest.begin(), rest.end(), is_number_token);
+  return numbers > 0 && numbers < 3;
+}
+
 // A line the ascii decoder's parser may read as a labelled sample: a tagged record other than
 // MotionCal's ("X: 12  Y: -5  Z: 300", "Mag: 1, 2, 3"), or one with '=', brackets or '|' ("x=12
 // y=-5 z=300", "(12, -5, 300)"), none of which a field of numbers holds. Other lines are read by
@@ -678,6 +697,12 @@ class SampleFileReader {
                                      std::to_string(fields_.size()));
       return;
     }
+    // Before the first sample only: after it, such a line is a bad data line as any other.
+    const bool before_data = field_count_ == 0 && first_labelled_line_ == 0 && !json_keys_;
+    if (!motioncal_raw && before_data && is_banner_line(trimmed)) {
+      ++file_.ignored_lines;
+      return;
+    }
     if (state_ == ReaderState::expecting_first_line) {
       const auto numbers = std::count_if(fields_.begin(), fields_.end(), is_number_token);
       if (numbers == 0) {
@@ -787,6 +812,7 @@ class SampleFileReader {
   }
 
   SampleFile finish() {
+    if (!pending_.empty()) settle_main_tag(std::nullopt);  // no tag on two lines: all kept
     // Every line the header was compared with was skipped for its width: none can be read.
     if (header_mismatch_line_ != 0 && field_count_ == 0 && file_.labelled_samples == 0) {
       throw SampleFileError(header_mismatch_line_,
@@ -837,15 +863,54 @@ class SampleFileReader {
     }
     TagCount& count = labelled_tags_[std::string(tag)];
     if (count.lines++ == 0) count.first_line = line_number;
-    ++file_.labelled_samples;
-    keep(Eigen::Vector3d(xyz[0], xyz[1], xyz[2]));
+    const Eigen::Vector3d sample(xyz[0], xyz[1], xyz[2]);
+    if (main_tag_) {
+      if (tag == *main_tag_) {
+        keep_labelled(sample);
+      } else {
+        skip_stray_line();
+      }
+      return;
+    }
+    pending_.push_back({sample, std::string(tag), line_number});
+    if (count.lines == 2) settle_main_tag(std::string(tag));
   }
 
+  // The capture's record is the first tag seen on two lines (a glitch line or a torn first
+  // line comes before it at most once): its held lines are kept and the others skipped, as every
+  // later line of another tag is; check_labelled_forms judges the skipped ones. nullopt (no tag
+  // on two lines, at the end): every held line is kept, for check_labelled_forms to judge.
+  void settle_main_tag(const std::optional<std::string>& tag) {
+    main_tag_ = tag;
+    for (const PendingLabelled& held : pending_) {
+      if (!tag || held.tag == *tag || (held.line == first_labelled_line_ && first_may_be_torn())) {
+        keep_labelled(held.sample);
+      } else {
+        skip_stray_line();
+      }
+    }
+    pending_.clear();
+  }
+
+  void keep_labelled(const Eigen::Vector3d& sample) {
+    ++file_.labelled_samples;
+    keep(sample);
+  }
+
+  // A labelled line of another tag than the capture's: not fitted, and a bad line with skip_bad
+  // when check_labelled_forms finds it a glitch (else the file is refused).
+  void skip_stray_line() {
+    if (options_.skip_bad) ++file_.skipped_lines;
+  }
+
+  // `cat /dev/ttyUSB0 > cap.txt` starts mid-line: the first labelled line may be torn ("ag: 1, 2,
+  // 3") when it is the file's first data line, no header nor sample before it.
+  bool first_may_be_torn() const { return samples_before_labelled_ == 0 && !file_.header; }
+
   // One form per file, as for Raw: lines: columns chosen for the data lines say nothing of the
-  // labelled ones, and two forms in one capture, or two tags ("Acc: 1, 2, 3" and "Mag: 4, 5,
-  // 6"), are two sources (two sensors) more likely than one. But `cat /dev/ttyUSB0 > cap.txt`
-  // starts mid-line: one line of another form or tag ("ag: 1, 2, 3", "2, 3") is a torn first
-  // line, kept (the fit's outlier rounds take a torn number) with a warning.
+  // labelled ones, and two forms in one capture are two sources more likely than one. But a torn
+  // first line of another form or tag ("ag: 1, 2, 3", "2, 3") is kept (the fit's outlier rounds
+  // take a torn number) with a warning.
   void check_labelled_forms() {
     if (file_.labelled_samples == 0) return;
     const std::size_t others = file_.sample_count - file_.labelled_samples;
@@ -864,28 +929,64 @@ class SampleFileReader {
       file_.warnings.push_back("one data line without labels among " + labelled +
                                ": taken as a torn first line");
     if (labelled_tags_.size() < 2) return;
+    check_labelled_tags();
+  }
+
+  // Labelled lines of another tag than the capture's. A few among thousands ("Acc: 1, 2, 3" once
+  // among 5000 "Mag:" lines) are a serial glitch: bad lines, skipped with skip_bad. A sketch
+  // printing two sensors prints both at steady rates, the slower rarely at a hundredth of the
+  // faster's: a second tag on more than 1 line in kLinesPerGlitch is two sensors, whose samples
+  // one fit would mix, refused even with skip_bad.
+  static constexpr std::size_t kLinesPerGlitch = 100;
+
+  void check_labelled_tags() {
     const auto most = std::max_element(
         labelled_tags_.begin(), labelled_tags_.end(),
         [](const auto& a, const auto& b) { return a.second.lines < b.second.lines; });
     const auto named = [](const std::string& t) {
       return t.empty() ? std::string("no tag") : "the tag '" + t + ":'";
     };
-    for (const auto& [tag, count] : labelled_tags_) {
-      if (tag == most->first) continue;
-      const std::string where = "line " + std::to_string(count.first_line) + " has " + named(tag) +
-                                " and " + std::to_string(most->second.lines) +
-                                " lines (from line " + std::to_string(most->second.first_line) +
-                                ") " + named(most->first);
-      const bool torn_first = labelled_tags_.size() == 2 && count.lines == 1 &&
-                              count.first_line == first_labelled_line_ &&
-                              samples_before_labelled_ == 0 && first_line_is_data;
-      if (!torn_first)
-        throw SampleFileError(count.first_line,
-                              where +
+    const auto where = [&](const std::string& tag, const TagCount& count) {
+      return "line " + std::to_string(count.first_line) + " has " + named(tag) + " and " +
+             std::to_string(most->second.lines) + " lines (from line " +
+             std::to_string(most->second.first_line) + ") " + named(most->first);
+    };
+    std::size_t all_lines = 0;
+    std::size_t stray = 0;
+    const std::pair<const std::string, TagCount>* first_stray = nullptr;
+    const std::pair<const std::string, TagCount>* torn = nullptr;
+    for (const auto& entry : labelled_tags_) {
+      all_lines += entry.second.lines;
+      if (entry.first == most->first) continue;
+      if (entry.second.lines == 1 && entry.second.first_line == first_labelled_line_ &&
+          first_may_be_torn()) {
+        torn = &entry;
+        continue;
+      }
+      stray += entry.second.lines;
+      if (first_stray == nullptr || entry.second.first_line < first_stray->second.first_line)
+        first_stray = &entry;
+    }
+    if (first_stray != nullptr) {
+      const std::string problem = where(first_stray->first, first_stray->second);
+      // The lines skipped must be the strays: the record first seen twice is the most frequent.
+      if (stray * kLinesPerGlitch > all_lines || main_tag_ != most->first)
+        throw SampleFileError(first_stray->second.first_line,
+                              problem +
                                   ": labelled lines of two records are likely two sensors; "
                                   "keep one record's lines (grep)");
-      file_.warnings.push_back(where + ": taken as a torn first line");
+      const std::string count = std::to_string(stray) + (stray == 1 ? " line" : " lines");
+      if (!options_.skip_bad)
+        throw SampleFileError(first_stray->second.first_line,
+                              problem + ": " + count +
+                                  " of another record among them, a serial glitch rather than a "
+                                  "second sensor; give --skip-bad to skip " +
+                                  (stray == 1 ? "it" : "them"));
+      file_.warnings.push_back(problem + ": " + count + " of another record skipped as " +
+                               (stray == 1 ? "a bad line" : "bad lines") + " (a serial glitch)");
     }
+    if (torn != nullptr)
+      file_.warnings.push_back(where(torn->first, torn->second) + ": taken as a torn first line");
   }
 
   // "# chip: qmc5883l" (chip_comment_line); other comments say nothing. Files joined together
@@ -1283,9 +1384,16 @@ class SampleFileReader {
     std::size_t lines = 0, first_line = 0;
   };
   std::map<std::string, TagCount> labelled_tags_;  // by record tag ("Mag", "X"; "" for none)
-  std::size_t samples_before_labelled_ = 0;        // samples kept before the first labelled one
-  bool semicolon_separated_ = false;               // fields separated by ';', commas decimal commas
-  std::string semicolon_line_;                     // the current line of such a file, as read
+  std::optional<std::string> main_tag_;            // the capture's record tag, once settled
+  struct PendingLabelled {
+    Eigen::Vector3d sample;
+    std::string tag;
+    std::size_t line = 0;
+  };
+  std::vector<PendingLabelled> pending_;     // labelled lines held until main_tag_ is settled
+  std::size_t samples_before_labelled_ = 0;  // samples kept before the first labelled one
+  bool semicolon_separated_ = false;         // fields separated by ';', commas decimal commas
+  std::string semicolon_line_;               // the current line of such a file, as read
 };
 
 }  // namespace

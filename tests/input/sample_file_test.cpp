@@ -926,6 +926,92 @@ TEST(SampleFile, LabelledLinesOfTwoRecordsAreRefusedAsTwoSensors) {
   EXPECT_EQ(read("Mag: 1, 2, 3\nMag: 4, 5, 6\n").samples.size(), 2U);
 }
 
+// A serial glitch: one line of another record among thousands of the capture's. A bad line,
+// skipped and counted with skip_bad; without it an error that names --skip-bad.
+TEST(SampleFile, ALabelledLineOfAnotherTagAmongThousandsIsABadLine) {
+  std::string text;
+  for (int i = 0; i < 5000; ++i) {
+    if (i == 2500) text += "Acc: 0.12, -0.30, 9.81\n";
+    text += "Mag: " + std::to_string(i) + ", 2, 3\n";
+  }
+  const SampleFile skipped = read(text, {}, true);
+  EXPECT_EQ(skipped.samples.size(), 5000U);
+  EXPECT_EQ(skipped.labelled_samples, 5000U);
+  EXPECT_EQ(skipped.skipped_lines, 1U);
+  EXPECT_EQ(skipped.samples[2500], Eigen::Vector3d(2500, 2, 3));  // the Acc: line is not fitted
+  ASSERT_EQ(skipped.warnings.size(), 1U);
+  EXPECT_NE(skipped.warnings[0].find("line 2501 has the tag 'Acc:'"), std::string::npos)
+      << skipped.warnings[0];
+  try {
+    read(text);
+    FAIL() << "read a line of another record without --skip-bad";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(error.line(), 2501U);
+    EXPECT_NE(std::string(error.what()).find("--skip-bad"), std::string::npos) << error.what();
+  }
+  // The glitch as the capture's second line: the record is the first tag seen on two lines.
+  const SampleFile second = read("Mag: 1, 2, 3\nAcc: 0, 0, 9.8\n" + text, {}, true);
+  EXPECT_EQ(second.samples.size(), 5001U);
+  EXPECT_EQ(second.skipped_lines, 2U);
+  // A torn first line and a glitch: the first kept with its warning, the glitch skipped.
+  const SampleFile torn = read("ag: 7, 8, 9\n" + text, {}, true);
+  EXPECT_EQ(torn.samples.size(), 5001U);
+  EXPECT_EQ(torn.samples.front(), Eigen::Vector3d(7, 8, 9));
+  EXPECT_EQ(torn.skipped_lines, 1U);
+  EXPECT_EQ(torn.warnings.size(), 2U);
+}
+
+// A sketch printing two sensors alternates their records through the file: a second tag on
+// more than a small share of the lines is two sensors, refused even with skip_bad, whichever
+// tag comes first.
+TEST(SampleFile, TwoTagsThroughTheFileAreTwoSensorsEvenWithSkipBad) {
+  std::string mag_first;
+  std::string acc_first = "Acc: 0, 0, 9.8\nAcc: 0, 0, 9.8\n";
+  for (int i = 0; i < 5000; ++i) {
+    const std::string mag = "Mag: " + std::to_string(i) + ", 2, 3\n";
+    mag_first += mag + (i % 10 == 0 ? "Acc: 0.1, 0.2, 9.8\n" : "");
+    acc_first += mag;
+  }
+  for (const std::string& text : {mag_first, acc_first}) {
+    for (const bool skip_bad : {false, true}) {
+      try {
+        read(text, {}, skip_bad);
+        ADD_FAILURE() << "read two records as one sensor, skip_bad " << skip_bad;
+      } catch (const SampleFileError& error) {
+        EXPECT_NE(std::string(error.what()).find("likely two sensors"), std::string::npos)
+            << error.what();
+      }
+    }
+  }
+}
+
+// Adafruit's HMC5883L example sketch prints its sensor's details in setup, then the samples.
+TEST(SampleFile, ASketchsBannerBeforeTheDataIsReadPast) {
+  const std::string banner =
+      "HMC5883 Magnetometer Test\n\n"
+      "------------------------------------\n"
+      "Sensor:       HMC5883\n"
+      "Driver Ver:   1\n"
+      "Unique ID:    12345\n"
+      "Max Value:    800.00 uT\n"
+      "Min Value:    -800.00 uT\n"
+      "Resolution:   0.20 uT\n"
+      "------------------------------------\n\n";
+  const SampleFile file = read(banner + "X: 12.27  Y: -5.00  Z: 30.41  uT\nX: 1  Y: 2  Z: 3  uT\n");
+  EXPECT_EQ(file.samples, (std::vector<Eigen::Vector3d>{{12.27, -5, 30.41}, {1, 2, 3}}));
+  EXPECT_EQ(file.ignored_lines, 8U);  // 2 rules, 6 details; the title line is a header
+  // Before plain data lines too, without a header.
+  EXPECT_EQ(read("Max Value: 800.00 uT\nDriver Ver: 1\n1 2 3\n").samples.size(), 1U);
+  // After the data began, such a line is bad as before.
+  for (const std::string text :
+       {"1 2 3\nMax Value: 800.00 uT\n4 5 6\n",
+        "X: 1 Y: 2 Z: 3\nMax Value: 800.00 uT\nX: 4 Y: 5 Z: 6\n", "1 2 3\n-----\n4 5 6\n"}) {
+    SCOPED_TRACE(text);
+    EXPECT_THROW(read(text), SampleFileError);
+    EXPECT_EQ(read(text, {}, true).skipped_lines, 1U);
+  }
+}
+
 // `cat /dev/ttyUSB0 > cap.txt` starts mid-line: a torn first line, of another tag or without
 // its label, is kept with a warning, not taken for a second sensor or form.
 TEST(SampleFile, ATornFirstLineOfALabelledCaptureIsKeptWithAWarning) {

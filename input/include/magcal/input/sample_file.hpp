@@ -32,10 +32,10 @@ struct SampleFile {
   std::vector<Eigen::Vector3d> samples;  // empty after a scan (scan_sample_path)
   std::size_t sample_count = 0;          // samples read: samples.size(), or a scan's count
   std::size_t skipped_lines = 0;
-  // Lines before the header with fewer than three numbers (a logger's "Fs,50.00"), tagged
-  // serial-monitor records other than "Raw:" that are no labelled sample (MotionCal's "Uni:",
-  // "Cal1:", a sketch's "Sensor: HMC5883"), and the header repeated (files joined): read past,
-  // counted.
+  // Lines before the header with fewer than three numbers (a logger's "Fs,50.00"), a sketch's
+  // banner before the data ("Max Value: 800.00 uT"), tagged serial-monitor records other than
+  // "Raw:" that are no labelled sample (MotionCal's "Uni:", "Cal1:", a sketch's "Sensor:
+  // HMC5883"), and the header repeated (files joined): read past, counted.
   std::size_t ignored_lines = 0;
   // For a person, e.g. the fitted columns are named like an accelerometer's.
   std::vector<std::string> warnings;
@@ -96,7 +96,10 @@ class SampleFileError : public std::runtime_error {
 // - Every data line has as many fields as the first one: a line with more or fewer is malformed.
 // - Before the header or the first data line, a line with fewer than three numbers is metadata
 //   when it is one "key,value" pair (a logger's "Fs,50.00", "Initialization time,60";
-//   "Fs;50,00" in a ';' file): counted in ignored_lines.
+//   "Fs;50,00" in a ';' file): counted in ignored_lines. So is a sketch's banner before its
+//   first sample: a label of words closed by ':' and one or two numbers ("Max Value: 800.00 uT",
+//   "Driver Ver: 1", as Adafruit's sensor sketches print in setup), or a rule ("-----").
+//   After the first sample such lines are malformed.
 // - The header is the first such line none of whose fields is a number; its names are kept.
 //   Selecting columns by name requires it. A header with ',' (or ';' in a ';' file, or tab)
 //   between its names is split on that only, so names may hold blanks ("Mag X", "time stamp").
@@ -132,7 +135,10 @@ class SampleFileError : public std::runtime_error {
 //   counted in ignored_lines as before. Its values are taken as they are, in --units as decode's
 //   are in --input-units. A file mixing such lines with data lines of another form is an error,
 //   and so is --columns with them, both even with skip_bad. A header before them (a sketch's
-//   banner) is read past and fixes no unit.
+//   banner) is read past and fixes no unit. The capture's record is the first tag seen on two
+//   lines; a line of another tag is not fitted: on at most 1 line in 100 a serial glitch,
+//   malformed (skipped and counted with skip_bad; else an error naming --skip-bad), on more two
+//   sensors, an error even with skip_bad. A torn first line of another tag is kept, warned.
 // - A line starting with '{' is a JSON object: the three values are the keys named by
 //   `columns`, else the keys holding numbers picked by the header's rule ("mx", "x_uT", "x"),
 //   else an array of three or an
