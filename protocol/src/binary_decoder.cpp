@@ -136,21 +136,17 @@ class BinaryDecoder final : public Decoder {
 
     const std::uint8_t* reg = frame + MAGCAL_FRAME_DATA_OFFSET;
     std::int16_t x, y, z;
-    bool overflow;
     if (chip == Chip::hmc5883l) {  // registers X, Z, Y, big-endian
       x = int16_be(reg);
       z = int16_be(reg + 2);
       y = int16_be(reg + 4);
-      overflow = x == MAGCAL_HMC5883L_OVERFLOW || y == MAGCAL_HMC5883L_OVERFLOW ||
-                 z == MAGCAL_HMC5883L_OVERFLOW;
     } else {  // registers X, Y, Z, little-endian
       x = int16_le(reg);
       y = int16_le(reg + 2);
       z = int16_le(reg + 4);
-      // The QMC5883L saturates an out-of-range axis at -32768 or 32767 (and sets OVL).
-      auto saturated = [](std::int16_t v) { return v == INT16_MIN || v == INT16_MAX; };
-      overflow = saturated(x) || saturated(y) || saturated(z);
     }
+    const bool overflow =
+        is_overflow_count(chip, x) || is_overflow_count(chip, y) || is_overflow_count(chip, z);
     if (overflow) {
       ++counters_.overflow;
       return true;

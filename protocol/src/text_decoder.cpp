@@ -300,11 +300,9 @@ class TextDecoder : public Decoder {
   bool is_overflow(const double xyz[3]) const {
     if (options_.format != Format::ascii) return false;  // motioncal carries uT, not counts
     if (is_physical(options_.text_units)) return false;  // declared a field, not raw counts
-    for (int k = 0; k < 3; ++k) {
-      // Raw counts printed by a sketch: the chip's overflow markers, as in the binary decoder.
-      if (options_.chip == Chip::hmc5883l && xyz[k] == -4096.0) return true;
-      if (options_.chip == Chip::qmc5883l && (xyz[k] == -32768.0 || xyz[k] == 32767.0)) return true;
-    }
+    // Raw counts printed by a sketch: the chip's overflow markers, as in the binary decoder.
+    for (int k = 0; k < 3; ++k)
+      if (is_overflow_count(options_.chip, xyz[k])) return true;
     return false;
   }
 

@@ -14,6 +14,7 @@
 #include <string_view>
 #include <vector>
 
+#include "magcal/protocol/frame.h"
 #include "magcal/units.hpp"
 
 namespace magcal::protocol {
@@ -176,6 +177,15 @@ inline std::optional<double> lsb_per_gauss(Chip chip, std::uint8_t gain_code) {
   }
   if (gain_code < kQmc5883lLsbPerGauss.size()) return kQmc5883lLsbPerGauss[gain_code];
   return std::nullopt;
+}
+
+// True for an axis count the chip writes when the axis is in overflow, not a reading: the
+// HMC5883L's -4096 (frame.h MAGCAL_HMC5883L_OVERFLOW), the QMC5883L's saturated -32768 and 32767
+// (it also sets OVL). The decoders drop a reading with such an axis, in frames and in text
+// lines of counts; `magcal fit` drops such samples of a file in counts.
+inline bool is_overflow_count(Chip chip, double count) {
+  if (chip == Chip::hmc5883l) return count == MAGCAL_HMC5883L_OVERFLOW;
+  return count == INT16_MIN || count == INT16_MAX;
 }
 
 // The chip id byte of a binary frame (frame.h MAGCAL_CHIP_*).
