@@ -14,6 +14,7 @@
 #include <string>
 #include <string_view>
 #include <system_error>
+#include <utility>
 #include <vector>
 
 #include "accept_option.hpp"
@@ -24,6 +25,7 @@
 #include "magcal/cli/option_table.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/input/sample_file.hpp"
+#include "magcal/protocol/decoder.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 #include "units_option.hpp"
@@ -58,7 +60,10 @@ constexpr const char* kFitAbout =
     "z=300', 'Mag: 12, -5, 300'; values as written, in --units; not mixed with other data\n"
     "lines; a line of another tag, 'Acc: ..' among 'Mag: ..', is a bad line when on at most 1\n"
     "line in 100 (a serial glitch: --skip-bad skips it), else two sensors, an error), and gzip\n"
-    "files (FILE ending in .gz).\n";
+    "files (FILE ending in .gz).\n"
+    "Samples in counts (or with no --units) with an axis at the chip's overflow marker (HMC5883L\n"
+    "-4096, QMC5883L -32768 or 32767; the chip of the \"# chip:\" line, else --driver's, else\n"
+    "the HMC5883L, as magcal decode's --chip) are not fitted, counted in samples.overflow.\n";
 
 struct FitCommandOptions {
   fit::FitOptions fit;
@@ -244,6 +249,27 @@ std::optional<report::Driver> export_chip(const FitCommandOptions& options,
   return chip;
 }
 
+// The chip whose overflow markers (protocol::is_overflow_count) the samples may hold, and why
+// that chip: the one the file names ("# chip:"), else --driver's, else the HMC5883L, as magcal
+// decode takes a text line's chip. None for samples in a field unit (a marker is a count, and
+// magcal decode checks none in --input-units uT either) or a chip named but not known here.
+std::optional<std::pair<protocol::Chip, std::string>> overflow_chip(
+    const FitCommandOptions& options, const input::SampleFile& file, report::Units units) {
+  if (units != report::Units::counts && units != report::Units::unknown) return std::nullopt;
+  if (!file.chip.empty()) {
+    const std::optional<protocol::Chip> chip = protocol::parse_chip(file.chip);
+    if (!chip) return std::nullopt;
+    return std::pair{*chip, std::string("the chip the file names")};
+  }
+  if (options.export_options.driver) {
+    if (const auto chip = protocol::parse_chip(report::to_string(*options.export_options.driver)))
+      return std::pair{*chip, std::string("--driver's chip")};
+  }
+  return std::pair{protocol::Chip::hmc5883l,
+                   std::string("the file names no chip: taken as magcal decode takes it; "
+                               "--driver qmc5883l for a QMC5883L")};
+}
+
 int run(int argc, char** argv) {
   const FitCommandOptions options = parse_arguments(argc, argv);
   if (options.help) {
@@ -295,6 +321,25 @@ int run(int argc, char** argv) {
       throw InputError("--prior " + options.prior + " is in " + report::to_string(prior->units) +
                        ", the samples in " + report::to_string(fit_options.units));
   }
+  std::size_t overflow = 0;
+  if (const auto chip = overflow_chip(options, file, fit_options.units)) {
+    const auto in_overflow = [c = chip->first](const Eigen::Vector3d& sample) {
+      return protocol::is_overflow_count(c, sample.x()) ||
+             protocol::is_overflow_count(c, sample.y()) ||
+             protocol::is_overflow_count(c, sample.z());
+    };
+    if (file_samples) {
+      overflow = file_samples->drop(in_overflow);
+    } else {
+      overflow = std::erase_if(file.samples, in_overflow);
+      file.sample_count -= overflow;
+    }
+    if (overflow > 0)
+      std::fprintf(stderr,
+                   "magcal fit: %s: warning: %zu samples with an axis at the %s's overflow "
+                   "marker are not fitted, counted in samples.overflow (%s)\n",
+                   name.c_str(), overflow, protocol::to_string(chip->first), chip->second.c_str());
+  }
   fit::FitOutcome outcome;
   if (prior) {
     outcome = fit::fit_with_prior(file.samples, prior->prior, fit_options);
@@ -312,6 +357,7 @@ int run(int argc, char** argv) {
   }
   report::ResultContext context;
   context.skipped_lines = file.skipped_lines;
+  context.overflow = overflow;
   context.units = fit_options.units;
   if (const auto chip = export_chip(options, file, name)) context.chip = report::to_string(*chip);
   nlohmann::json result = report::result_to_json(*outcome.result, context);

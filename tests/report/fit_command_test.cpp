@@ -322,6 +322,75 @@ TEST_F(FitCommand, ALabelledCaptureWithABannerFitsAndOneMixedWithDataLinesIsRefu
       << mixed.err;
 }
 
+// The Bazhin capture with three readings an HMC5883L flags as overflow (-4096 on one axis,
+// its datasheet's marker) after lines 50, 150 and 250, with `first` before it.
+std::string with_overflow_lines(const std::string& first, const std::string& fmt) {
+  std::istringstream in(labelled_capture(fmt));
+  std::string out = first;
+  std::string line;
+  const std::vector<std::string> overflow = {"-4096 64 1", "-163 -4096 1", "-163 64 -4096"};
+  for (int i = 1; std::getline(in, line); ++i) {
+    out += line + "\n";
+    if (i % 100 == 50 && i < 300) {
+      std::istringstream xyz(overflow[static_cast<std::size_t>(i / 100)]);
+      std::string x, y, z;
+      xyz >> x >> y >> z;
+      std::string marked = fmt;
+      for (const auto& [key, value] : {std::pair{"%X", x}, {"%Y", y}, {"%Z", z}})
+        marked.replace(marked.find(key), 2, value);
+      out += marked + "\n";
+    }
+  }
+  return out;
+}
+
+// A saturated axis reads -4096 on an HMC5883L: in a file of counts whose chip is that or not
+// named, such a sample is not fitted but counted, as magcal decode drops it, so the calibration
+// is the capture's without them. On a QMC5883L (+-32768) -4096 is a reading, kept.
+TEST_F(FitCommand, OverflowMarkersOfAnHmc5883lInCountsAreNotFittedButCounted) {
+  const json clean = json::parse(run({"--no-outlier-rejection", kBazhin}).out).at("calibration");
+  for (const std::string fmt : {"%X %Y %Z", "X: %X  Y: %Y  Z: %Z  uT"}) {
+    SCOPED_TRACE(fmt);
+    for (const std::string first : {"", "# chip: hmc5883l\n"}) {
+      const fs::path path = write_file("overflow.txt", with_overflow_lines(first, fmt));
+      for (const std::vector<std::string>& options :
+           {std::vector<std::string>{}, {"--low-memory"}, {"--units", "counts"}}) {
+        std::vector<std::string> args = {"--no-outlier-rejection", path.string()};
+        args.insert(args.begin(), options.begin(), options.end());
+        const RunResult fitted = run(args);
+        ASSERT_EQ(fitted.exit_status, 0) << fitted.err;
+        const json result = json::parse(fitted.out);
+        EXPECT_EQ(result.at("calibration"), clean);
+        EXPECT_EQ(result.at("samples").at("overflow"), 3);
+        EXPECT_EQ(result.at("samples").at("total"), 347);
+        EXPECT_NE(fitted.err.find("warning: 3 samples with an axis at the hmc5883l's overflow"),
+                  std::string::npos)
+            << fitted.err;
+      }
+      // magcal decode drops them too: the same fit through it.
+      const RunResult decoded = run_tool("decode", {path.string()});
+      ASSERT_EQ(decoded.exit_status, 0) << decoded.err;
+      const RunResult piped =
+          run({"--no-outlier-rejection", "-"}, write_file("decoded.txt", decoded.out));
+      ASSERT_EQ(piped.exit_status, 0) << piped.err;
+      EXPECT_EQ(json::parse(piped.out).at("calibration"), clean);
+    }
+    // A QMC5883L's -4096 is a reading, and so is a field unit's: fitted.
+    const fs::path qmc = write_file("qmc.txt", with_overflow_lines("# chip: qmc5883l\n", fmt));
+    const fs::path plain = write_file("plain.txt", with_overflow_lines("", fmt));
+    for (const std::vector<std::string>& args : {std::vector<std::string>{qmc.string()},
+                                                 {"--driver", "qmc5883l", plain.string()},
+                                                 {"--units", "uT", plain.string()}}) {
+      const RunResult kept = run(args);
+      ASSERT_EQ(kept.exit_status, 0) << kept.err;
+      const json result = json::parse(kept.out);
+      EXPECT_EQ(result.at("samples").at("overflow"), 0);
+      EXPECT_EQ(result.at("samples").at("total"), 350);
+      EXPECT_EQ(kept.err.find("overflow"), std::string::npos) << kept.err;
+    }
+  }
+}
+
 // The acc_mag capture with its header's names written with blanks fits the magnetometer.
 TEST_F(FitCommand, AHeaderWithBlanksInItsNamesFitsTheMagnetometer) {
   std::string text = slurp(kCkExplorer);

@@ -51,6 +51,7 @@ fit::FitResult thesis_like_result() {
 TEST(ResultJson, HasEveryFieldOfTheDocumentedShape) {
   ResultContext context;
   context.skipped_lines = 4;
+  context.overflow = 2;
   context.units = Units::counts;
   const json j = result_to_json(thesis_like_result(), context);
 
@@ -99,6 +100,7 @@ TEST(ResultJson, HasEveryFieldOfTheDocumentedShape) {
   EXPECT_EQ(samples.at("used"), 990);
   EXPECT_EQ(samples.at("outliers"), 10);
   EXPECT_EQ(samples.at("skipped_lines"), 4);
+  EXPECT_EQ(samples.at("overflow"), 2);
 
   EXPECT_EQ(j.at("quality").at("verdict"), "marginal");
   ASSERT_EQ(j.at("quality").at("issues").size(), 1u);

@@ -26,6 +26,7 @@ using Units = fit::FitOptions::Units;
 // Extra context that the fit itself does not know.
 struct ResultContext {
   std::size_t skipped_lines = 0;    // input lines skipped by --skip-bad
+  std::size_t overflow = 0;         // samples at the chip's overflow marker, not fitted
   Units units = Units::unknown;     // unit of the input samples, written as "units" in the JSON
   std::optional<std::string> chip;  // the chip in the frames ("hmc5883l"...), written as "chip"
 };
