@@ -73,6 +73,27 @@ std::string pass_error(const FileSamples& source, Collect& visitor) {
   return "";
 }
 
+// After drop(), every pass leaves out the samples it takes, over chunk boundaries, and size()
+// counts the rest: what the fit is handed matches what it was told.
+TEST(FileSamples, DroppedSamplesAreLeftOutOfEveryPass) {
+  const TempDir dir("magcal-file-samples");
+  const fs::path path = dir.path / "samples.csv";
+  write_text(path, sample_lines(kManyChunks));
+  const input::SampleFile read = input::read_sample_path(path.string(), {});
+  FileSamples source(path.string(), {});
+  const auto drops = [](const Eigen::Vector3d& sample) { return sample.z() == 0; };
+  std::vector<Eigen::Vector3d> kept = read.samples;
+  std::erase_if(kept, drops);
+  ASSERT_LT(kept.size(), read.samples.size());
+  EXPECT_EQ(source.drop(drops), read.samples.size() - kept.size());
+  EXPECT_EQ(source.size(), kept.size());
+  for (int pass = 0; pass < 2; ++pass) {
+    Collect visitor;
+    source.pass(visitor);
+    ASSERT_EQ(visitor.samples, kept) << "pass " << pass;
+  }
+}
+
 TEST(FileSamples, EveryPassHandsOnTheSamplesReadSamplePathKeeps) {
   const TempDir dir("magcal-file-samples");
   const std::string text = sample_lines(kManyChunks) + "1,abc,3\n";  // one bad line, skipped
