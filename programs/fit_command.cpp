@@ -14,6 +14,7 @@
 #include <string>
 #include <string_view>
 #include <system_error>
+#include <utility>
 #include <vector>
 
 #include "accept_option.hpp"
@@ -24,6 +25,7 @@
 #include "magcal/cli/option_table.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/input/sample_file.hpp"
+#include "magcal/protocol/decoder.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 #include "units_option.hpp"
@@ -43,8 +45,9 @@ constexpr const char* kFitAbout =
     "Input: one sample per line, numbers separated by commas and/or whitespace, or by ';' (then\n"
     "commas are decimal commas: \"1,5;2,5;3,5\"); every data line has as many fields as the\n"
     "first, and decimal commas between blanks (\"1,5 2,5 3,5\") are an error. Lines starting\n"
-    "with '#', blank lines, metadata lines before the header (fewer than three numbers) and the\n"
-    "header (a line without numbers) are skipped; a header naming magnetometer columns (mx,\n"
+    "with '#', blank lines, metadata lines before the header (fewer than three numbers), a\n"
+    "sketch's banner before the data ('Max Value: 800.00 uT', '-----') and the header (a line\n"
+    "without numbers) are skipped; a header naming magnetometer columns (mx,\n"
     "mag_x, magX, ...) selects them; magcald's x_uT,y_uT,z_uT (or _gauss, _mG, _counts, from\n"
     "GET /samples) also sets the unit, as MotionCal 'Raw:' lines set uT: a --units that\n"
     "contradicts it is an error; its \"# chip: NAME\" line before the header is the exports'\n"
@@ -56,7 +59,12 @@ constexpr const char* kFitAbout =
     "('12:01:02.345 -> '), MotionCal 'Raw:' lines, JSON lines ({\"mx\": ..} or {\"mag\": [..]}),\n"
     "lines with axis labels as magcal decode reads them ('X: 12  Y: -5  Z: 300', 'x=12 y=-5\n"
     "z=300', 'Mag: 12, -5, 300'; values as written, in --units; not mixed with other data\n"
-    "lines), and gzip files (FILE ending in .gz).\n";
+    "lines; a line of another tag, 'Acc: ..' among 'Mag: ..', is a bad line when on at most 1\n"
+    "line in 100 (a serial glitch: --skip-bad skips it), else two sensors, an error), and gzip\n"
+    "files (FILE ending in .gz).\n"
+    "Samples in counts (or with no --units) with an axis at the chip's overflow marker (HMC5883L\n"
+    "-4096, QMC5883L -32768 or 32767; the chip of the \"# chip:\" line, else --driver's, else\n"
+    "the HMC5883L, as magcal decode's --chip) are not fitted, counted in samples.overflow.\n";
 
 struct FitCommandOptions {
   fit::FitOptions fit;
@@ -248,6 +256,27 @@ std::optional<report::Driver> export_chip(const FitCommandOptions& options,
   return chip;
 }
 
+// The chip whose overflow markers (protocol::is_overflow_count) the samples may hold, and why
+// that chip: the one the file names ("# chip:"), else --driver's, else the HMC5883L, as magcal
+// decode takes a text line's chip. None for samples in a field unit (a marker is a count, and
+// magcal decode checks none in --input-units uT either) or a chip named but not known here.
+std::optional<std::pair<protocol::Chip, std::string>> overflow_chip(
+    const FitCommandOptions& options, const input::SampleFile& file, report::Units units) {
+  if (units != report::Units::counts && units != report::Units::unknown) return std::nullopt;
+  if (!file.chip.empty()) {
+    const std::optional<protocol::Chip> chip = protocol::parse_chip(file.chip);
+    if (!chip) return std::nullopt;
+    return std::pair{*chip, std::string("the chip the file names")};
+  }
+  if (options.export_options.driver) {
+    if (const auto chip = protocol::parse_chip(report::to_string(*options.export_options.driver)))
+      return std::pair{*chip, std::string("--driver's chip")};
+  }
+  return std::pair{protocol::Chip::hmc5883l,
+                   std::string("the file names no chip: taken as magcal decode takes it; "
+                               "--driver qmc5883l for a QMC5883L")};
+}
+
 int run(int argc, char** argv) {
   const FitCommandOptions options = parse_arguments(argc, argv);
   if (options.help) {
@@ -299,6 +328,25 @@ int run(int argc, char** argv) {
       throw InputError("--prior " + options.prior + " is in " + report::to_string(prior->units) +
                        ", the samples in " + report::to_string(fit_options.units));
   }
+  std::size_t overflow = 0;
+  if (const auto chip = overflow_chip(options, file, fit_options.units)) {
+    const auto in_overflow = [c = chip->first](const Eigen::Vector3d& sample) {
+      return protocol::is_overflow_count(c, sample.x()) ||
+             protocol::is_overflow_count(c, sample.y()) ||
+             protocol::is_overflow_count(c, sample.z());
+    };
+    if (file_samples) {
+      overflow = file_samples->drop(in_overflow);
+    } else {
+      overflow = std::erase_if(file.samples, in_overflow);
+      file.sample_count -= overflow;
+    }
+    if (overflow > 0)
+      std::fprintf(stderr,
+                   "magcal fit: %s: warning: %zu samples with an axis at the %s's overflow "
+                   "marker are not fitted, counted in samples.overflow (%s)\n",
+                   name.c_str(), overflow, protocol::to_string(chip->first), chip->second.c_str());
+  }
   fit::FitOutcome outcome;
   if (prior) {
     outcome = fit::fit_with_prior(file.samples, prior->prior, fit_options);
@@ -316,6 +364,7 @@ int run(int argc, char** argv) {
   }
   report::ResultContext context;
   context.skipped_lines = file.skipped_lines;
+  context.overflow = overflow;
   context.units = fit_options.units;
   if (const auto chip = export_chip(options, file, name)) {
     context.chip = report::to_string(*chip);
