@@ -10,6 +10,7 @@
 #include "magcal/fit/verify.hpp"
 #include "magcal/input/sample_file.hpp"
 #include "magcal/report/report.hpp"
+#include "magcal/report/start_request.hpp"
 #include "magcal/report/verification.hpp"
 #include "magcal/units.hpp"
 #include "magcal/web/prometheus.hpp"
@@ -83,9 +84,8 @@ Reply DaemonService::start_session(const json& body) {
             unknown_key(body, {"label", "max_samples", "duration_s", "auto_stop_coverage"}))
       return *error;
     if (body.contains("label") && !body["label"].is_null()) {
-      if (!body["label"].is_string() || body["label"].get<std::string>().size() > 200)
-        return error_reply(400, "BAD_REQUEST",
-                           "label must be a string of at most 200 bytes (UTF-8)");
+      if (!body["label"].is_string() || !report::valid_label(body["label"].get<std::string>()))
+        return error_reply(400, "BAD_REQUEST", "label must be " + report::label_rule());
       request.label = body["label"].get<std::string>();
     }
     if (body.contains("max_samples") && !body["max_samples"].is_null()) {
@@ -105,8 +105,9 @@ Reply DaemonService::start_session(const json& body) {
     }
     if (body.contains("auto_stop_coverage") && !body["auto_stop_coverage"].is_null()) {
       const json& value = body["auto_stop_coverage"];
-      if (!positive_finite(value) || value.get<double>() > 1)
-        return error_reply(400, "BAD_REQUEST", "auto_stop_coverage must be a fraction in (0, 1]");
+      if (!value.is_number() || !report::valid_auto_stop_coverage(value.get<double>()))
+        return error_reply(400, "BAD_REQUEST",
+                           "auto_stop_coverage must be " + report::auto_stop_coverage_rule());
       request.auto_stop_coverage = value.get<double>();
     }
   }
