@@ -20,6 +20,7 @@
 #include <cstring>
 #include <filesystem>
 #include <optional>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -34,6 +35,7 @@
 #include "magcal/cli/option_table.hpp"
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
+#include "magcal/report/start_request.hpp"
 
 namespace magcal::programs {
 namespace {
@@ -47,6 +49,9 @@ constexpr const char* kRunAbout =
     "reaches --until-coverage (or at --timeout), fits, optionally verifies on a second\n"
     "rotation and prints the result JSON (the verification JSON with --verify); on a pass, it\n"
     "writes the export to --output (a file of an earlier run is left as it was otherwise).\n"
+    "Before any session starts, an --output whose directory this user cannot write is a usage\n"
+    "error; a write that fails at the end names the passed unit's session and the\n"
+    "GET /sessions/ID/result?format=... that serves its export.\n"
     "What passes: the result's acceptance, from magcald's [acceptance] config and --fit-body's\n"
     "\"acceptance\" (key by key). With no limits set in either, any fit whose verdict is not\n"
     "poor passes, however short the rotation (--timeout cuts it): a rig sets at least\n"
@@ -81,7 +86,7 @@ struct RunOptions {
   json fit_body = json::object();
   bool verify = false;
   bool until_pass = false;
-  int attempts = 3;  // with until_pass
+  std::optional<int> attempts;  // given only with until_pass; kDefaultAttempts when not given
   std::optional<std::string> export_format;
   report::ExportOptions export_options;  // --driver, --external, --orient
   std::optional<std::string> output;
@@ -89,18 +94,31 @@ struct RunOptions {
   bool help = false;
 };
 
-double parse_number(const std::string& text, double low, double high) {
+// Attempts of --until-pass when --attempts is not given.
+constexpr int kDefaultAttempts = 3;
+
+// The whole of `text` as a finite number, or nullopt.
+std::optional<double> finite_number(const std::string& text) {
   std::size_t used = 0;
   double value = 0;
   try {
     value = std::stod(text, &used);
   } catch (const std::exception&) {
-    used = 0;
+    return std::nullopt;
   }
-  if (used != text.size() || text.empty() || !std::isfinite(value) || value < low || value > high)
-    throw std::invalid_argument("must be a number in (" + std::to_string(low) + ", " +
-                                std::to_string(high) + "]");
+  if (used != text.size() || text.empty() || !std::isfinite(value)) return std::nullopt;
   return value;
+}
+
+// A number in (low, high].
+double parse_number(const std::string& text, double low, double high) {
+  const std::optional<double> value = finite_number(text);
+  if (!value || *value <= low || *value > high) {
+    std::ostringstream range;
+    range << "must be a number in (" << low << ", " << high << "]";
+    throw std::invalid_argument(range.str());
+  }
+  return *value;
 }
 
 // Every option of `magcal run`: the parser and --help both come from this table.
@@ -113,13 +131,23 @@ const std::vector<cli::Option<RunOptions>>& run_options() {
   using V = const std::string&;
   // The rows up to --export, the export rows `magcal fit` has, then the rest.
   static const std::vector<cli::Option<O>> table = [] {
+    static const std::string attempts_default = std::to_string(kDefaultAttempts);
     std::vector<cli::Option<O>> rows = {
         cli::daemon_url_row<O>(),
         cli::token_file_row<O, token_argument>(),
         {{"label", "L", "", "session label (e.g. the unit's serial number)"},
-         [](O& o, V v) { o.label = v; }},
+         [](O& o, V v) {
+           if (!report::valid_label(v))
+             throw std::invalid_argument("is not " + report::label_rule());
+           o.label = v;
+         }},
         {{"until-coverage", "F", "0.95", "stop when coverage reaches F in (0, 1]"},
-         [](O& o, V v) { o.until_coverage = parse_number(v, 0, 1); }},
+         [](O& o, V v) {
+           const std::optional<double> value = finite_number(v);
+           if (!value || !report::valid_auto_stop_coverage(*value))
+             throw std::invalid_argument("is not " + report::auto_stop_coverage_rule());
+           o.until_coverage = *value;
+         }},
         {{"timeout", "S", "120", "stop a rotation after S seconds at the latest"},
          [](O& o, V v) { o.timeout_s = parse_number(v, 0, 7 * 86400); }},
         {{"fit-body", "JSON", "",
@@ -127,6 +155,14 @@ const std::vector<cli::Option<RunOptions>>& run_options() {
          [](O& o, V v) {
            o.fit_body = json::parse(v, nullptr, false);
            if (!o.fit_body.is_object()) throw std::invalid_argument("is not a JSON object");
+           // The daemon's own check of the limits, here rather than after a whole rotation.
+           if (o.fit_body.contains("acceptance") && !o.fit_body["acceptance"].is_null()) {
+             try {
+               report::merge_acceptance_json({}, o.fit_body["acceptance"]);
+             } catch (const report::AcceptanceError& error) {
+               throw std::invalid_argument(std::string("has a bad limit: ") + error.what());
+             }
+           }
          }},
         {{"verify", "", "", "after the fit, collect a second rotation and verify on it"},
          [](O& o, V) { o.verify = true; }},
@@ -134,7 +170,8 @@ const std::vector<cli::Option<RunOptions>>& run_options() {
           "when the unit fails (exit 3) or is not completed or cannot be fitted (exit 1), turn "
           "it again: a new session, fit (and verification), until it passes"},
          [](O& o, V) { o.until_pass = true; }},
-        {{"attempts", "N", "3", "at most N attempts with --until-pass, 1 to 100"},
+        {{"attempts", "N", attempts_default,
+          "at most N attempts with --until-pass (only with it), 1 to 100"},
          [](O& o, V v) {
            const double n = parse_number(v, 0, 100);
            if (n != std::floor(n) || n < 1)
@@ -172,14 +209,35 @@ RunOptions parse_arguments(int argc, char** argv) {
   if (o.help) return o;
   if (!operands.empty()) throw cli::UsageError("unexpected argument '" + operands[0] + "'");
   if (o.daemon.empty()) throw cli::UsageError("--daemon URL is required");
+  // The options that mean something only beside another: said, not ignored.
   if (o.export_format.has_value() != o.output.has_value())
     throw cli::UsageError("--export and --output go together");
+  if (o.attempts && !o.until_pass)
+    throw cli::UsageError("--attempts applies only with --until-pass, which is not given");
   // Refused here, not after a whole rotation by the daemon's 400 for the export.
   const auto format =
       o.export_format ? report::parse_export_format(*o.export_format) : std::nullopt;
   if (const std::string why = unused_export_options(format, o.export_options); !why.empty())
     throw cli::UsageError(why);
   return o;
+}
+
+// Refuses an --output whose directory this user cannot write, before a rotation: found only at
+// the end, the unit would be turned, fitted and passed for nothing. A file is created there and
+// removed, as the write will (a temporary file beside it, renamed over it).
+void check_output_writable(const std::string& path) {
+  std::error_code error;
+  if (std::filesystem::is_directory(path, error))
+    throw cli::UsageError("--output " + path + " is a directory");
+  const std::filesystem::path parent = std::filesystem::path(path).parent_path();
+  const std::string dir = parent.empty() ? std::string(".") : parent.string();
+  std::string probe = (std::filesystem::path(dir) / ".magcal-run-probe-XXXXXX").string();
+  const int fd = mkstemp(probe.data());
+  if (fd < 0)
+    throw cli::UsageError("--output " + path + ": cannot write in " + dir + ": " +
+                          std::strerror(errno));
+  close(fd);
+  unlink(probe.c_str());
 }
 
 // How a rotation ended. Only the run's own ends complete one: the coverage target (the daemon's
@@ -355,6 +413,21 @@ bool report_acceptance(const json& reply, const json& fit) {
   return report_failed_checks(reply["acceptance"]);
 }
 
+// The daemon's route to the export of `session`'s result: that session's, not the latest, as
+// another client may fit meanwhile.
+std::string export_route(const std::string& session, const RunOptions& options) {
+  return "/sessions/" + session + "/result?format=" + *options.export_format +
+         export_query(*report::parse_export_format(*options.export_format), options.export_options);
+}
+
+// The session whose fit a reply is or was verified with.
+std::string fitted_session(const json& reply) {
+  const json source = reply.value("calibration_source", json::object());
+  return source.is_object() && source.contains("session_id")
+             ? source.value("session_id", std::string("?"))
+             : reply.value("session_id", std::string("?"));
+}
+
 // One unit, once: a rotation, the fit, its export, optionally a second rotation and its
 // verification. The export is kept in memory: run() writes it only on a pass. Throws
 // Failure{2} for an error (which no new attempt mends).
@@ -382,10 +455,7 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
   Attempt attempt;
   attempt.reply = fit;
   if (options.export_format) {
-    // This session's result, not the latest: another client may fit meanwhile.
-    const std::string path =
-        "/sessions/" + fit.value("session_id", "") + "/result?format=" + *options.export_format +
-        export_query(*report::parse_export_format(*options.export_format), options.export_options);
+    const std::string path = export_route(fit.value("session_id", ""), options);
     const auto [code, text] = daemon.request("GET", path);
     if (code == 422) {  // the target refuses this calibration: as `magcal fit --format`, exit 1
       const json refusal = json::parse(text, nullptr, false);
@@ -472,8 +542,10 @@ int run(int argc, char** argv) {
   sigaction(SIGINT, &action, nullptr);
   sigaction(SIGTERM, &action, nullptr);
 
+  if (options.output) check_output_writable(*options.output);
+
   DaemonClient daemon(options.daemon, options.token);
-  const int attempts = options.until_pass ? options.attempts : 1;
+  const int attempts = options.until_pass ? options.attempts.value_or(kDefaultAttempts) : 1;
   Attempt last;
   for (int n = 1; n <= attempts; ++n) {
     last = attempt_once(daemon, options);
@@ -501,7 +573,15 @@ int run(int argc, char** argv) {
   std::fflush(stdout);
   if (options.output) {
     if (last.exit_code == 0) {
-      write_whole(*options.output, last.export_text);
+      try {
+        write_whole(*options.output, last.export_text);
+      } catch (Failure& failure) {
+        // The unit passed: its export stays in the daemon, where it can still be fetched.
+        const std::string session = fitted_session(last.reply);
+        failure.message += "; the unit passed (session " + session + "): its export is GET " +
+                           export_route(session, options);
+        throw;
+      }
     } else {
       std::error_code error;
       std::fprintf(stderr, "magcal run: %s not written (%s)%s\n", options.output->c_str(),

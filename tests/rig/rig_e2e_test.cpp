@@ -1128,3 +1128,100 @@ TEST_F(Rig, MagcalVerifyWithDaemonSaysTheFileOptionsApplyToFilesOnly) {
     EXPECT_EQ(r.err.find("unknown option"), std::string::npos) << r.err;
   }
 }
+
+// An --output this user cannot write is a usage error before any session starts, not a
+// failure found after a whole rotation and a pass: a directory that is missing, one the user
+// may not write (as uid 65534: root writes anywhere), a directory given as the file.
+TEST_F(Rig, MagcalRunRefusesAnOutputItCannotWriteBeforeAnySessionStarts) {
+  auto daemon = rig_daemon("sim:rate=500,seed=46", config());
+  const fs::path missing = dir_.path() / "no-such-dir" / "unit.param";
+  const auto r = run(rig_run(*daemon, {"--timeout", "60", "--quiet", "--export", "ardupilot",
+                                       "--output", missing.string()}),
+                     dir_.path());
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("--output " + missing.string() + ": cannot write in " +
+                       missing.parent_path().string() + ": No such file or directory"),
+            std::string::npos)
+      << r.err;
+
+  const fs::path closed = dir_.path() / "root-only";
+  fs::create_directory(closed);
+  fs::permissions(dir_.path(), fs::perms(0755));
+  fs::permissions(closed, fs::perms(0755));
+  std::vector<std::string> args = kAsNobody;
+  const std::vector<std::string> rest =
+      rig_run(*daemon, {"--timeout", "60", "--quiet", "--export", "px4", "--output",
+                        (closed / "unit.px4").string()});
+  args.insert(args.end(), rest.begin(), rest.end());
+  const auto denied = run(args, dir_.path());
+  EXPECT_EQ(denied.exit_code, 2) << denied.err;
+  EXPECT_NE(denied.err.find("cannot write in " + closed.string() + ": Permission denied"),
+            std::string::npos)
+      << denied.err;
+  EXPECT_TRUE(fs::is_empty(closed));
+
+  const auto directory = run(rig_run(*daemon, {"--timeout", "60", "--quiet", "--export", "c",
+                                               "--output", closed.string()}),
+                             dir_.path());
+  EXPECT_EQ(directory.exit_code, 2) << directory.err;
+  EXPECT_NE(directory.err.find("--output " + closed.string() + " is a directory"),
+            std::string::npos)
+      << directory.err;
+  EXPECT_EQ(daemon->get("/sessions").json()["sessions"].size(), 0u);
+}
+
+// A passed unit whose export cannot be written at the end (here a directory put where the file
+// goes while the unit turns) names its session and the route that still serves the export.
+TEST_F(Rig, MagcalRunThatCannotWriteAPassedExportNamesTheRouteThatServesIt) {
+  auto daemon = rig_daemon("sim:rate=200,seed=47", config());
+  const fs::path exported = dir_.path() / "unit.param";
+  const pid_t pid =
+      spawn(rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "60", "--quiet", "--export",
+                              "ardupilot", "--external", "--output", exported.string()}),
+            dir_.path());
+  ASSERT_TRUE(wait_until([&] { return daemon->status().value("state", "") == "collecting"; }, 30s));
+  fs::create_directory(exported);
+  write_text(exported / "keeps-the-rename-out", "");
+  const RunResult r = finish(pid, dir_.path());
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  const json result = json::parse(r.out);
+  const std::string id = result.value("session_id", "");
+  ASSERT_FALSE(id.empty()) << r.out;
+  EXPECT_TRUE(result["acceptance"]["pass"]) << r.out;
+  const std::string route = "/sessions/" + id + "/result?format=ardupilot&external=true&orient=0";
+  EXPECT_NE(r.err.find("the unit passed (session " + id + "): its export is GET " + route),
+            std::string::npos)
+      << r.err;
+  const auto served = daemon->get(route);
+  EXPECT_EQ(served.status, 200);
+  EXPECT_NE(served.body.find("\nCOMPASS_EXTERNAL,1\n"), std::string::npos) << served.body;
+}
+
+// Options the daemon would refuse (under its API's names) or the run would ignore are usage
+// errors naming the option, before any session starts.
+TEST_F(Rig, MagcalRunRefusesOptionsItWouldIgnoreOrTheDaemonRefuseBeforeAnySession) {
+  auto daemon = rig_daemon("sim:rate=500,seed=48", config());
+  const std::vector<std::pair<std::vector<std::string>, std::string>> cases = {
+      {{"--attempts", "3"}, "--attempts applies only with --until-pass"},
+      {{"--until-coverage", "0"}, "--until-coverage '0' is not a fraction in (0, 1]"},
+      {{"--until-coverage", "1.5"}, "--until-coverage '1.5' is not a fraction in (0, 1]"},
+      {{"--label", std::string(201, 'x')}, "is not a string of at most 200 bytes (UTF-8)"},
+      {{"--fit-body", R"({"acceptance": {"coverage_min": 2}})"},
+       "has a bad limit: acceptance coverage_min: 2 is not a number from 0 to 1"},
+      {{"--timeout", "0"}, "--timeout '0' must be a number in (0, 604800]"},
+  };
+  for (const auto& [options, said] : cases) {
+    std::vector<std::string> extra = options;
+    extra.insert(extra.end(), {"--timeout", "60", "--quiet"});
+    if (options[0] == "--timeout") extra.resize(options.size());
+    const auto r = run(rig_run(*daemon, extra), dir_.path());
+    EXPECT_EQ(r.exit_code, 2) << options[0] << ": " << r.err;
+    EXPECT_NE(r.err.find(said), std::string::npos) << r.err;
+  }
+  EXPECT_EQ(daemon->get("/sessions").json()["sessions"].size(), 0u);
+  // The label the daemon takes, at its limit, is taken.
+  const auto longest = run(rig_run(*daemon, {"--label", std::string(200, 'x'), "--until-coverage",
+                                             "0.8", "--timeout", "60", "--quiet"}),
+                           dir_.path());
+  EXPECT_EQ(longest.exit_code, 0) << longest.err;
+}
