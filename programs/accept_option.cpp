@@ -7,6 +7,16 @@
 #include "magcal/cli/option_table.hpp"
 
 namespace magcal::programs {
+namespace {
+
+std::string known_limit_names() {
+  std::string out;
+  for (const std::string& name : report::acceptance_check_names())
+    out += (out.empty() ? "" : ", ") + name;
+  return out;
+}
+
+}  // namespace
 
 report::AcceptanceLimits read_accept_option(const std::string& text) {
   std::error_code error;
@@ -30,11 +40,36 @@ report::AcceptanceLimits read_accept_option(const std::string& text) {
 }
 
 report::AcceptanceLimits accept_argument(const std::string& text) {
+  report::AcceptanceLimits limits;
   try {
-    return read_accept_option(text);
+    limits = read_accept_option(text);
   } catch (const report::AcceptanceError& error) {
     throw cli::UsageError(error.what());
   }
+  // No limit would judge nothing: an acceptance of no checks that passes every unit.
+  if (limits.empty())
+    throw cli::UsageError("--accept " + text + " sets no limit (known: " + known_limit_names() +
+                          ")");
+  return limits;
+}
+
+report::AcceptanceLimits verification_accept_argument(const std::string& text) {
+  constexpr auto verification = report::AcceptanceDocument::verification;
+  const report::AcceptanceLimits limits = accept_argument(text);
+  std::error_code error;
+  if (std::filesystem::exists(text, error)) {
+    // A file holds a station's limits for fits and verifications alike, as magcald's config.
+    const report::AcceptanceLimits kept = report::limits_for(limits, verification);
+    if (kept.empty())
+      throw cli::UsageError("--accept " + text + " sets no limit a verification is judged by");
+    return kept;
+  }
+  try {
+    report::check_limits_apply(limits, verification);
+  } catch (const report::AcceptanceError& refused) {
+    throw cli::UsageError(std::string("--accept: ") + refused.what());
+  }
+  return limits;
 }
 
 bool report_acceptance(nlohmann::json& result, const report::AcceptanceLimits& limits,

@@ -14,8 +14,12 @@ namespace magcal::programs {
 // report::AcceptanceError saying which (and why) for anything else, InputError for a file that
 // cannot be read or is not a small regular file.
 report::AcceptanceLimits read_accept_option(const std::string& text);
-// The same, for an option table's setter: throws cli::UsageError with that message.
+// The same, for an option table's setter: throws cli::UsageError with that message, also for
+// text that sets no limit (an empty file, a config without [acceptance] keys).
 report::AcceptanceLimits accept_argument(const std::string& text);
+// accept_argument for a verification: a limit it cannot be judged by (verdicts) is refused in a
+// list, rather than passed with no check; a file's applies where it can, as magcald's config.
+report::AcceptanceLimits verification_accept_argument(const std::string& text);
 
 // Adds "acceptance" to `result`, names each failing check on stderr ("<tool>: acceptance
 // failed: coverage_min: 0.61 < 0.9"); returns whether every check passed.

@@ -472,6 +472,19 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
     attempt.export_text = text;
   }
   if (options.verify) {
+    // A limit a verification cannot be judged by (verdicts) is the fit's: judged on it, before
+    // a second rotation that cannot change it.
+    json fit_only = json::array();
+    for (const json& check : fit.value("acceptance", json::object()).value("checks", json::array()))
+      if (!report::limit_applies_to(check.value("name", ""),
+                                    report::AcceptanceDocument::verification))
+        fit_only.push_back(check);
+    const bool fit_only_pass = std::all_of(fit_only.begin(), fit_only.end(),
+                                           [](const json& c) { return c.value("pass", false); });
+    if (!fit_only_pass) {
+      report_failed_checks({{"checks", fit_only}});
+      return {3, fit, {}, "the unit did not pass", std::nullopt};
+    }
     const RotationEnd second = collect(daemon, options, "rotation 2 (verification)");
     if (!second.completed)
       return {1,
@@ -482,8 +495,13 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
     // This rotation's calibration on the second rotation's samples: "latest" would take a fit
     // another client made meanwhile, even one of the second rotation itself.
     json body = {{"calibration", rotation}, {"session", second.session.value("id", "")}};
-    if (options.fit_body.contains("acceptance"))
+    if (options.fit_body.contains("acceptance")) {
       body["acceptance"] = options.fit_body["acceptance"];
+      if (body["acceptance"].is_object())
+        for (const std::string& name : report::acceptance_check_names())
+          if (!report::limit_applies_to(name, report::AcceptanceDocument::verification))
+            body["acceptance"].erase(name);
+    }
     attempt.reply = daemon.request_json("POST", "/verify", body, &status);
     if (status == 422) {
       std::fprintf(stderr, "magcal run: cannot verify: %s\n", error_text(attempt.reply).c_str());

@@ -53,7 +53,7 @@ const std::vector<cli::Option<DaemonVerifyOptions>>& daemon_verify_options() {
       cli::token_file_row<O, token_argument>(),
       {{"accept", "FILE|k=v,...", "magcald's configured limits",
         "acceptance limits overriding magcald's, as `magcal fit --accept`"},
-       [](O& o, V v) { o.accept = accept_argument(v); }},
+       [](O& o, V v) { o.accept = verification_accept_argument(v); }},
       {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
   };
   return table;

@@ -34,7 +34,7 @@ const std::vector<VerifyOption>& verify_options() {
             o.calibration = v;
           }}},
         {{{"accept", "FILE|k=v,...", "", "acceptance limits, as `magcal fit --accept`"},
-          [](O& o, V v) { o.accept = accept_argument(v); }}},
+          [](O& o, V v) { o.accept = verification_accept_argument(v); }}},
         {{{"columns", "a,b,c", "", "the three columns holding x,y,z (as `magcal fit`)"},
           [](O& o, V v) {
             try {

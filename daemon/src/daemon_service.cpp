@@ -210,7 +210,7 @@ Reply DaemonService::fit(const json& body) {
   std::optional<Unit> requested_units;
   if (auto error = fit_request(body, options, requested_units)) return *error;
   report::AcceptanceLimits limits;
-  if (auto error = request_acceptance(body, limits)) return *error;
+  if (auto error = request_acceptance(body, report::AcceptanceDocument::fit, limits)) return *error;
   auto snapshot = store_.snapshot();
   if (!snapshot)
     return error_reply(409, "NO_SESSION", "there is no session to fit; POST /start first");
@@ -257,14 +257,17 @@ void DaemonService::set_acceptance(report::AcceptanceLimits limits) {
 }
 
 std::optional<Reply> DaemonService::request_acceptance(const json& body,
+                                                       report::AcceptanceDocument document,
                                                        report::AcceptanceLimits& limits) const {
   {
     const std::lock_guard lock(acceptance_mutex_);
-    limits = acceptance_;
+    limits = report::limits_for(acceptance_, document);
   }
   if (!body.is_object() || !body.contains("acceptance") || body["acceptance"].is_null())
     return std::nullopt;
   try {
+    // The request's own limits must all apply; the config's apply where they can.
+    report::check_limits_apply(report::merge_acceptance_json({}, body["acceptance"]), document);
     limits = report::merge_acceptance_json(limits, body["acceptance"]);
   } catch (const report::AcceptanceError& error) {
     return error_reply(400, "BAD_REQUEST", error.what());
@@ -292,7 +295,8 @@ Reply DaemonService::verify(const json& body) {
     return error_reply(400, "BAD_REQUEST",
                        "calibration must be a session id or \"latest\" (the newest fit)");
   report::AcceptanceLimits limits;
-  if (auto error = request_acceptance(body, limits)) return *error;
+  if (auto error = request_acceptance(body, report::AcceptanceDocument::verification, limits))
+    return *error;
   auto found = stored_result(body["calibration"].get<std::string>(), "no fit yet; POST /fit first");
   if (auto* refused = std::get_if<Reply>(&found)) return std::move(*refused);
   const auto& [stored, source_session] = std::get<StoredResult>(found);

@@ -75,8 +75,10 @@ class DaemonService final : public web::Service {
   // own, not for session `session_id` stored in another), else the daemon's, else the stored one.
   std::optional<web::Reply> fit_units(const std::string& session_id, Unit stored,
                                       std::optional<Unit> requested, Unit& units) const;
-  // The limits of a request: the config's, overridden by the body's "acceptance" (400 if bad).
+  // The limits of a request for `document`: the config's that apply to it, overridden by the
+  // body's "acceptance" (400 if bad, or if it asks for a limit `document` has no value for).
   std::optional<web::Reply> request_acceptance(const nlohmann::json& body,
+                                               report::AcceptanceDocument document,
                                                report::AcceptanceLimits& limits) const;
 
   // A stored result and the session it belongs to.

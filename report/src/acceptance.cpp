@@ -156,8 +156,10 @@ const NumericCheck kAcceptanceChecks[] = {
      kUnbounded, &AcceptanceLimits::field_ut_max},
     {"field_ut_max", &AcceptanceLimits::field_ut_max, kMicrotesla, Compare::at_most, field_ut},
 };
-// The one non-numeric check, listed after the table.
+// The one non-numeric check, listed after the table, and the one check a verification cannot
+// be judged by: the numeric checks read values both documents have.
 constexpr const char* kVerdictsCheck = "verdicts";
+constexpr AcceptanceDocument kVerdictsDocument = AcceptanceDocument::fit;
 constexpr const char* kVerdictNames[] = {"good", "marginal", "poor"};
 
 // The check a verification's field_mismatch fails, set or not: its value the ratio (mean distance
@@ -279,6 +281,22 @@ bool AcceptanceLimits::empty() const {
   for (const NumericCheck& check : kAcceptanceChecks)
     if ((this->*check.limit).has_value()) return false;
   return !verdicts.has_value();
+}
+
+bool limit_applies_to(const std::string& name, AcceptanceDocument document) {
+  return name != kVerdictsCheck || document == kVerdictsDocument;
+}
+
+void check_limits_apply(const AcceptanceLimits& limits, AcceptanceDocument document) {
+  if (limits.verdicts && !limit_applies_to(kVerdictsCheck, document))
+    throw AcceptanceError(std::string("acceptance ") + kVerdictsCheck +
+                          " applies to fits only: a verification has no verdict (its "
+                          "calibration's was judged at the fit)");
+}
+
+AcceptanceLimits limits_for(AcceptanceLimits limits, AcceptanceDocument document) {
+  if (!limit_applies_to(kVerdictsCheck, document)) limits.verdicts.reset();
+  return limits;
 }
 
 std::vector<std::string> acceptance_check_names() {
@@ -431,23 +449,23 @@ json evaluate_acceptance(const json& result, const AcceptanceLimits& limits) {
     all_pass = all_pass && pass;
     checks.push_back(std::move(row));
   }
-  // A verification has no verdict of its own (its calibration's verdict was judged at the fit).
+  // A result without a verdict fails the limit, as a numeric limit without its value does: a
+  // limit left out of the checks would pass unseen (callers keep verdicts off a verification).
   if (limits.verdicts) {
-    if (const json* verdict = find(result, {"quality", "verdict"})) {
-      json row = {{"name", kVerdictsCheck}, {"limit", *limits.verdicts}, {"unit", nullptr}};
-      bool pass = false;
-      if (verdict->is_string()) {
-        row["value"] = *verdict;
-        pass = std::find(limits.verdicts->begin(), limits.verdicts->end(),
-                         verdict->get<std::string>()) != limits.verdicts->end();
-      } else {
-        row["value"] = nullptr;
-        row["reason"] = "not in the result";
-      }
-      row["pass"] = pass;
-      all_pass = all_pass && pass;
-      checks.push_back(std::move(row));
+    const json* verdict = find(result, {"quality", "verdict"});
+    json row = {{"name", kVerdictsCheck}, {"limit", *limits.verdicts}, {"unit", nullptr}};
+    bool pass = false;
+    if (verdict != nullptr && verdict->is_string()) {
+      row["value"] = *verdict;
+      pass = std::find(limits.verdicts->begin(), limits.verdicts->end(),
+                       verdict->get<std::string>()) != limits.verdicts->end();
+    } else {
+      row["value"] = nullptr;
+      row["reason"] = "not in the result (verdicts applies to fits only)";
     }
+    row["pass"] = pass;
+    all_pass = all_pass && pass;
+    checks.push_back(std::move(row));
   }
   // A field mismatch fails whatever the limits: the residuals then measure a unit mix-up.
   if (auto row = field_mismatch_check(result)) {

@@ -132,7 +132,11 @@ TEST(Acceptance, EveryCheckNamesTheUnitOfItsLimitAndValue) {
   }
 }
 
-TEST(Acceptance, VerdictsAreAllowedByNameAndSkippedForAVerification) {
+// A verification has no verdict: asked of one, verdicts is refused (check_limits_apply), kept
+// off a configured set (limits_for), and, if it still reaches a result without a verdict, a
+// failing check with its reason, never a pass with no check.
+TEST(Acceptance, VerdictsAreAllowedByNameAndApplyToFitsOnly) {
+  using magcal::report::AcceptanceDocument;
   AcceptanceLimits limits;
   limits.verdicts = std::vector<std::string>{"good", "marginal"};
   EXPECT_TRUE(evaluate_acceptance(result(0.01, 1, "marginal"), limits)["pass"]);
@@ -142,8 +146,29 @@ TEST(Acceptance, VerdictsAreAllowedByNameAndSkippedForAVerification) {
   json verification = result(0.01, 1);
   verification.erase("quality");
   const json v = evaluate_acceptance(verification, limits);
-  EXPECT_TRUE(v["pass"]);
-  EXPECT_EQ(check(v, "verdicts"), nullptr);
+  EXPECT_FALSE(v["pass"]);
+  ASSERT_NE(check(v, "verdicts"), nullptr) << v;
+  EXPECT_TRUE((*check(v, "verdicts"))["value"].is_null());
+  EXPECT_NE((*check(v, "verdicts"))["reason"].get<std::string>().find("fits only"),
+            std::string::npos);
+
+  EXPECT_EQ(message([&] {
+              magcal::report::check_limits_apply(limits, AcceptanceDocument::verification);
+            }),
+            "acceptance verdicts applies to fits only: a verification has no verdict (its "
+            "calibration's was judged at the fit)");
+  EXPECT_EQ(message([&] { magcal::report::check_limits_apply(limits, AcceptanceDocument::fit); }),
+            "(no error)");
+  limits.coverage_min = 0.5;
+  const AcceptanceLimits kept =
+      magcal::report::limits_for(limits, AcceptanceDocument::verification);
+  EXPECT_FALSE(kept.verdicts.has_value());
+  EXPECT_EQ(kept.coverage_min, 0.5);
+  EXPECT_TRUE(magcal::report::limits_for(limits, AcceptanceDocument::fit).verdicts.has_value());
+  for (const std::string& name : magcal::report::acceptance_check_names())
+    EXPECT_EQ(magcal::report::limit_applies_to(name, AcceptanceDocument::verification),
+              name != "verdicts")
+        << name;
 }
 
 TEST(Acceptance, AMissingValueFailsWithAReasonNeverANumber) {

@@ -1225,3 +1225,71 @@ TEST_F(Rig, MagcalRunRefusesOptionsItWouldIgnoreOrTheDaemonRefuseBeforeAnySessio
                            dir_.path());
   EXPECT_EQ(longest.exit_code, 0) << longest.err;
 }
+
+// A verification has no verdict: a verdicts limit asked of one is refused (magcal verify's
+// list, POST /verify's body, magcal verify --daemon), not passed with no check; the configured
+// verdicts keep judging fits, and magcal run --verify judges them on its fit. An --accept
+// that sets no limit is refused rather than passing every unit with no check.
+TEST_F(Rig, AVerdictsLimitOnAVerificationIsRefusedNotPassedWithNoCheck) {
+  auto daemon = rig_daemon("sim:rate=500,seed=49", config());
+  const std::string url = "http://127.0.0.1:" + std::to_string(daemon->port());
+  collect(*daemon, 3000);
+  const auto fitted = daemon->post("/fit", "{}");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  const json fit_checks = fitted.json()["acceptance"]["checks"];
+  EXPECT_TRUE(std::any_of(fit_checks.begin(), fit_checks.end(), [](const json& c) {
+    return c["name"] == "verdicts";
+  })) << fitted.body;
+  const fs::path result = dir_.path() / "result.json";
+  write_text(result, fitted.body);
+  const std::string samples = (daemon->state_dir() / "sessions" /
+                               fitted.json()["session_id"].get<std::string>() / "samples.csv")
+                                  .string();
+  const std::string said = "acceptance verdicts applies to fits only";
+
+  const auto file = run({MAGCAL_PATH, "verify", "--calibration", result.string(), "--accept",
+                         "verdicts=poor", samples},
+                        dir_.path());
+  EXPECT_EQ(file.exit_code, 2) << file.err;
+  EXPECT_NE(file.err.find(said), std::string::npos) << file.err;
+  const auto body = daemon->post("/verify", R"({"calibration": "latest",
+                                                 "acceptance": {"verdicts": ["poor"]}})");
+  EXPECT_EQ(body.status, 400);
+  EXPECT_NE(body.body.find(said), std::string::npos) << body.body;
+  const auto remote = run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", "latest",
+                           "--accept", "verdicts=poor"},
+                          dir_.path());
+  EXPECT_EQ(remote.exit_code, 2) << remote.err;
+  EXPECT_NE(remote.err.find(said), std::string::npos) << remote.err;
+  // The config's verdicts judge the fit, not the verification: no verdicts check there.
+  const auto configured = daemon->post("/verify", R"({"calibration": "latest"})");
+  ASSERT_EQ(configured.status, 200) << configured.body;
+  for (const json& c : configured.json()["acceptance"]["checks"]) EXPECT_NE(c["name"], "verdicts");
+
+  const fs::path empty = dir_.path() / "empty.conf";
+  write_text(empty, "[acceptance]\n");
+  for (const char* command : {"fit", "verify"}) {
+    std::vector<std::string> args = {MAGCAL_PATH, command, "--accept", empty.string(), samples};
+    if (std::string(command) == "verify")
+      args.insert(args.begin() + 2, {"--calibration", result.string()});
+    const auto none = run(args, dir_.path());
+    EXPECT_EQ(none.exit_code, 2) << command << ": " << none.err;
+    EXPECT_NE(none.err.find("sets no limit"), std::string::npos) << none.err;
+  }
+
+  // magcal run --verify: a fit whose verdict the limit refuses fails before a second rotation.
+  const std::size_t sessions = daemon->get("/sessions").json()["sessions"].size();
+  const auto refused =
+      run(rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "60", "--quiet", "--verify",
+                            "--fit-body", R"({"acceptance": {"verdicts": ["poor"]}})"}),
+          dir_.path());
+  EXPECT_EQ(refused.exit_code, 3) << refused.err;
+  EXPECT_NE(refused.err.find("acceptance failed: verdicts"), std::string::npos) << refused.err;
+  EXPECT_EQ(daemon->get("/sessions").json()["sessions"].size(), sessions + 1);
+  const auto passed =
+      run(rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "60", "--quiet", "--verify",
+                            "--fit-body", R"({"acceptance": {"verdicts": ["good", "marginal"]}})"}),
+          dir_.path());
+  EXPECT_EQ(passed.exit_code, 0) << passed.err;
+  EXPECT_EQ(json::parse(passed.out)["kind"], "verification");
+}

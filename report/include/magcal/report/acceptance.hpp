@@ -30,6 +30,15 @@ struct AcceptanceLimits {
   bool empty() const;
 };
 
+// The documents acceptance judges: a fit's result, or a verification of a stored calibration on
+// other samples.
+enum class AcceptanceDocument { fit, verification };
+
+// Whether the check or limit `name` can be judged on `document`: every limit reads a value both
+// documents have, but verdicts (a verification has no verdict of its own; its calibration's was
+// judged at the fit).
+bool limit_applies_to(const std::string& name, AcceptanceDocument document);
+
 // A bad key or value; the message names it and what was expected.
 class AcceptanceError : public std::invalid_argument {
  public:
@@ -62,12 +71,22 @@ AcceptanceLimits parse_acceptance_list(const std::string& text);
 // can be passed as it is). Throws AcceptanceError naming the line, also for a key set twice.
 AcceptanceLimits parse_acceptance_text(const std::string& text);
 
+// Refuses limits asked of a `document` that cannot be judged on it (verdicts on a verification):
+// AcceptanceError naming the limit and the documents it applies to. For the limits a request or
+// a command line gives; a configured limit applies where it can (limits_for).
+void check_limits_apply(const AcceptanceLimits& limits, AcceptanceDocument document);
+
+// `limits` without those `document` cannot be judged by: the configured limits of a fit, used
+// for a verification.
+AcceptanceLimits limits_for(AcceptanceLimits limits, AcceptanceDocument document);
+
 // The limits as JSON, with the same names (for logs and the docs' example).
 nlohmann::json acceptance_limits_json(const AcceptanceLimits& limits);
 
 // {"pass": bool, "checks": [{"name", "value", "limit", "pass"}, ...]} for the set limits, in
-// table order. A value the result cannot give (e.g. µT for a result in counts) is null, fails,
-// and the check carries "reason". Never NaN: a non-finite value is null with a reason too.
+// table order: one check per set limit, so limits never pass with no check. A value the result
+// cannot give (e.g. µT for a result in counts, a verdict of a verification) is null, fails, and
+// the check carries "reason". Never NaN: a non-finite value is null with a reason too.
 // A verification with "field_mismatch" fails whatever the limits (none included): a last check
 // "field_mismatch" with the ratio furthest from 1, the limit and the message as its reason.
 nlohmann::json evaluate_acceptance(const nlohmann::json& result, const AcceptanceLimits& limits);
