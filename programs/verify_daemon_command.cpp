@@ -52,7 +52,8 @@ const std::vector<cli::Option<DaemonVerifyOptions>>& daemon_verify_options() {
        [](O& o, V v) { o.session = v; }},
       cli::token_file_row<O, token_argument>(),
       {{"accept", "FILE|k=v,...", "magcald's configured limits",
-        "acceptance limits overriding magcald's, as `magcal fit --accept`"},
+        "acceptance limits overriding magcald's, as `magcal fit --accept` (verdicts is for fits "
+        "only)"},
        [](O& o, V v) { o.accept = verification_accept_argument(v); }},
       {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
   };
