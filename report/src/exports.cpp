@@ -239,6 +239,43 @@ std::string provenance_comment(const json& result, const char* prefix, bool fram
   return out;
 }
 
+// A check's value or limit in a comment: a number as short as it reads, else its JSON.
+std::string check_text(const json& value) {
+  if (value.is_number()) {
+    char buffer[40];
+    std::snprintf(buffer, sizeof buffer, "%.6g", value.get<double>());
+    return buffer;
+  }
+  return comment_text(json(value.dump()));
+}
+
+// The result's acceptance when limits judged it (a good verdict can still fail them, and the
+// file may be read without the result): pass, or FAIL with each failing check beside its limit.
+std::string acceptance_comment(const json& result, const char* prefix) {
+  const auto found = result.find("acceptance");
+  if (found == result.end() || !found->is_object() || !found->contains("pass") ||
+      !(*found)["pass"].is_boolean())
+    return {};
+  const json& acceptance = *found;
+  const json checks = acceptance.value("checks", json::array());
+  if (acceptance["pass"].get<bool>()) {
+    const std::size_t count = checks.is_array() ? checks.size() : 0;
+    return std::string(prefix) + "acceptance: pass (" + std::to_string(count) +
+           (count == 1 ? " check)\n" : " checks)\n");
+  }
+  std::string failing;
+  if (checks.is_array()) {
+    for (const json& check : checks) {
+      if (!check.is_object() || check.value("pass", false)) continue;
+      if (!failing.empty()) failing += ", ";
+      failing += comment_text(check.value("name", json("?"))) + " " +
+                 check_text(check.value("value", json())) + " (limit " +
+                 check_text(check.value("limit", json())) + ")";
+    }
+  }
+  return std::string(prefix) + "acceptance: FAIL" + (failing.empty() ? "" : ": " + failing) + "\n";
+}
+
 std::string header_comment(const StoredCalibration& cal, const json& result, const char* prefix,
                            bool frame_from_chip = false) {
   std::string out;
@@ -253,6 +290,7 @@ std::string header_comment(const StoredCalibration& cal, const json& result, con
     out += std::string(prefix) +
            "verdict: " + result.at("quality").at("verdict").get<std::string>() + "\n";
   }
+  out += acceptance_comment(result, prefix);
   out += provenance_comment(result, prefix, frame_from_chip);
   return out;
 }

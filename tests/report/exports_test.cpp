@@ -15,6 +15,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
 
+#include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
 
 namespace magcal::report {
@@ -458,6 +459,34 @@ TEST(CExport, HoldsKAndBAsFloatInitialisersAndSaysHowToApplyThem) {
             std::string::npos)
       << text;
   EXPECT_NE(text.find("Form upper"), std::string::npos) << text;
+}
+
+// A good verdict can fail the station's limits: each export's header says so beside the verdict,
+// naming the failing check and its limit, so the file alone does not read as a pass.
+TEST(Export, HeadersSayTheAcceptanceBesideTheVerdict) {
+  // Scaled so K (m - b) = 1 on a 48 uT sphere, inside ArduPilot's and PX4's limits.
+  json result = result_json_for(symmetric_test_K() * 5, Eigen::Vector3d(-6.3, -21.0, -3.9), 48.0,
+                                Units::microtesla);
+  for (const ExportFormat format : {ExportFormat::c, ExportFormat::ardupilot, ExportFormat::px4}) {
+    EXPECT_EQ(render_export(result, format).find("acceptance"), std::string::npos)
+        << "no limits, no acceptance line";
+  }
+  result["acceptance"] =
+      evaluate_acceptance(result, parse_acceptance_list("coverage_min=0.99,verdicts=good"));
+  ASSERT_FALSE(result["acceptance"]["pass"].get<bool>()) << result["acceptance"];
+  const std::regex failed(
+      "\\n(# | \\* )verdict: good\\n(# | \\* )acceptance: FAIL: "
+      "coverage_min [0-9.e+-]+ \\(limit 0\\.99\\)\\n");
+  for (const ExportFormat format : {ExportFormat::c, ExportFormat::ardupilot, ExportFormat::px4}) {
+    const std::string text = render_export(result, format);
+    EXPECT_TRUE(std::regex_search(text, failed)) << text;
+    EXPECT_EQ(text.find("verdicts"), std::string::npos) << "a passing check is not listed\n"
+                                                        << text;
+  }
+  result["acceptance"] = evaluate_acceptance(result, parse_acceptance_list("verdicts=good"));
+  const std::string text = render_export(result, ExportFormat::ardupilot);
+  EXPECT_NE(text.find("\n# verdict: good\n# acceptance: pass (1 check)\n"), std::string::npos)
+      << text;
 }
 
 TEST(JsonExport, IsTheResultPrettyPrinted) {
