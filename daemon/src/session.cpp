@@ -183,6 +183,9 @@ json Session::to_json() const {
         {"regions_hit", regions_hit},
         {"hit", hit_text}}},
       {"has_result", result.has_value()},
+      // The history shows it beside the result: a good verdict can fail the station's limits.
+      {"result_acceptance",
+       result && result->contains("acceptance") ? result->at("acceptance") : json(nullptr)},
       {"max_samples", optional_json(max_samples)},
       {"duration_s", optional_json(duration_s)},
       {"auto_stop_coverage", optional_json(auto_stop_coverage)},
