@@ -673,6 +673,7 @@ async function partOpen(context) {
   check(/stop: \S+: ./.test(error), `API error is shown on the page ("${error}")`);
 
   await newSessionAfterResult(page, base, result);
+  await acceptanceShown(page, base);
   check(problems.length === 0, 'no page errors, console errors or requests leaving the rig', problems.join('; '));
   await page.close();
 }
@@ -746,6 +747,53 @@ async function newSessionAfterResult(page, base, oldResult) {
   check(final.samples.total === stopped.session.samples,
         `new session: a fit after Stop on all ${final.samples.total} samples is the session's own result`);
   await checkResultMatches(page, final, 'new session');
+}
+
+// A fit judged against acceptance limits: a good verdict that fails them shows FAIL beside the
+// verdict, with the failing check's value and limit, in the result and the session history; a
+// fit that passes shows pass; the export's header says the same.
+async function acceptanceShown(page, base) {
+  const shownFor = async (seq) => {
+    await waitFor('the fit on the page', async () => (await apiJson(base, '/status')).latest_result.result_seq === seq &&
+                                                     (await data(page, '#result-card', 'binding')) === 'current');
+  };
+  // No capture has a verification sphere this round: a limit no fit can pass.
+  const failed = await apiPost(base, '/fit', {}, { acceptance: { radius_std_max: 1e-9 } });
+  check(failed.acceptance && failed.acceptance.pass === false, 'acceptance: a fit with a limit it cannot pass fails it',
+        JSON.stringify(failed.acceptance));
+  await shownFor((await apiJson(base, '/status')).latest_result.result_seq);
+  const sessionId = failed.session_id;
+  await waitFor('acceptance FAIL on the page', async () =>
+    (await page.locator('#result-acceptance [data-acceptance]').getAttribute('data-acceptance', { timeout: 1000 })
+                                                                .catch(() => null)) === 'fail');
+  const badge = await text(page, '#result-acceptance');
+  const failing = await page.locator('#result-acceptance-checks li[data-pass="false"]').allTextContents();
+  const row = page.locator(`#history tr[data-session="${sessionId}"]`);
+  await waitFor('acceptance FAIL in the history', async () =>
+    (await row.locator('[data-acceptance]').getAttribute('data-acceptance', { timeout: 1000 }).catch(() => null)) === 'fail');
+  const historyFailing = await row.locator('li[data-pass="false"]').allTextContents();
+  const value = failed.acceptance.checks[0].value;
+  check(badge.trim() === 'acceptance: FAIL' && failing.length === 1 && failing[0].startsWith('radius_std_max: ') &&
+            failing[0].includes('(limit 1e-9)') && failing[0].includes(JSON.stringify(value)) &&
+            historyFailing.length === 1 && historyFailing[0] === failing[0],
+        `acceptance: a fit failing its limits shows FAIL beside the verdict ${await data(page, '#verdict', 'verdict')}, ` +
+            `in the result and the history ("${failing[0]}")`);
+  await checkAxe(page, 'acceptance FAIL shown');
+  await page.locator('#result-card').screenshot({ path: path.join(outDir, 'browser-acceptance-fail.png') });
+  await row.screenshot({ path: path.join(outDir, 'browser-acceptance-fail-history.png') });
+
+  const passed = await apiPost(base, '/fit', {}, { acceptance: { radius_std_max: 1000 } });
+  check(passed.acceptance && passed.acceptance.pass === true, 'acceptance: a fit within its limits passes them');
+  await shownFor((await apiJson(base, '/status')).latest_result.result_seq);
+  await waitFor('acceptance pass on the page', async () =>
+    (await page.locator('#result-acceptance [data-acceptance]').getAttribute('data-acceptance', { timeout: 1000 })
+                                                                .catch(() => null)) === 'pass' &&
+    (await row.locator('[data-acceptance]').getAttribute('data-acceptance', { timeout: 1000 }).catch(() => null)) === 'pass');
+  const [, ardupilot] = await downloadText(page, 'a[data-format="ardupilot"]');
+  check((await text(page, '#result-acceptance')).trim() === 'acceptance: pass' &&
+            await page.locator('#result-acceptance-checks li[data-pass="false"]').count() === 0 &&
+            ardupilot.includes('\n# acceptance: pass (1 check)\n'),
+        'acceptance: a fit within its limits shows pass in the result, the history and the export header');
 }
 
 // ------------------------------------------------------------------ part 4: guidance

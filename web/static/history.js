@@ -1,6 +1,8 @@
 // Session history (GET /sessions, newest first): each session's state, samples and coverage,
-// and for those with a result its downloads. Refreshed when a session starts, stops or is fitted.
+// and for those with a result its acceptance and downloads. Refreshed when a session starts,
+// stops or is fitted.
 import { api } from './api.js';
+import { acceptanceBadge, acceptanceChecks } from './acceptance.js';
 import { $, escapeHtml } from './format.js';
 
 let key = '';
@@ -33,8 +35,15 @@ function render(sessions) {
       : 'no result';
     return `<tr data-session="${id}"><td>${id}${s.label ? ` <span class="muted">${escapeHtml(s.label)}</span>` : ''}</td>` +
            `<td>${escapeHtml(s.state)}${s.stop_reason ? ` (${escapeHtml(s.stop_reason)})` : ''}</td><td>${Number(s.samples)}</td>` +
-           `<td>${coverage}</td><td>${links}</td></tr>`;
+           `<td>${coverage}</td><td>${acceptance(s)}</td><td>${links}</td></tr>`;
   }).join('');
   $('history').innerHTML = '<tr><th scope="col">session</th><th scope="col">state</th><th scope="col">samples</th>' +
-                           `<th scope="col">coverage</th><th scope="col">result</th></tr>${rows}`;
+                           '<th scope="col">coverage</th><th scope="col">acceptance</th>' +
+                           `<th scope="col">result</th></tr>${rows}`;
+}
+
+// The latest fit's acceptance (the session's result_acceptance) with its failing checks.
+function acceptance(s) {
+  if (!s.has_result) return '—';
+  return acceptanceBadge(s.result_acceptance, 'not judged') + acceptanceChecks(s.result_acceptance, true);
 }

@@ -4,6 +4,7 @@
 //   current      the session's final result (fitted after it stopped, on all its samples)
 //   preliminary  fitted while collecting, or on fewer samples than the session now holds
 //   other        from an earlier session: shown for reference, never applied to these samples
+import { acceptanceBadge, acceptanceChecks } from './acceptance.js';
 import { api, errorText, showError } from './api.js';
 import { $, escapeHtml, fmt, fmtSd, fmtTo, pick, setText, unitName } from './format.js';
 import { liveFit } from './live.js';
@@ -104,6 +105,10 @@ function renderResult({ result, sessionId, fittedAt }) {
   const badge = $('verdict');
   badge.textContent = verdict;
   badge.dataset.verdict = verdict;
+  // Beside the verdict: a good fit can still fail the station's limits.
+  const acceptance = pick(result, 'acceptance');
+  $('result-acceptance').innerHTML = acceptanceBadge(acceptance, '');
+  $('result-acceptance-checks').innerHTML = acceptanceChecks(acceptance);
   $('result').hidden = false;
   $('result-card').dataset.session = sessionId;
   const unit = unitName(pick(result, 'units'));

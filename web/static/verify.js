@@ -1,6 +1,7 @@
 // Verification on an independent rotation (POST /verify): the newest stored calibration, applied
 // unchanged to the current session's samples — calibrate, turn again, verify. Shows the
 // verification sphere, the residuals, the coverage of these samples and the acceptance result.
+import { acceptanceBadge, acceptanceChecks } from './acceptance.js';
 import { $, escapeHtml, fmt, unitName } from './format.js';
 
 // reply: the verification JSON; calibratedBy / verifiedOn: session ids.
@@ -13,9 +14,8 @@ export function renderVerification(reply, calibratedBy, verifiedOn) {
   const unit = unitName(reply.units);
   const acceptance = reply.acceptance;
   card.dataset.pass = acceptance ? String(Boolean(acceptance.pass)) : '';
-  const verdict = acceptance ? (acceptance.pass ? 'acceptance: pass' : 'acceptance: FAIL') : 'no acceptance limits set';
   card.innerHTML =
-      `<h3>Verification <span class="verdict" data-verdict="${acceptance ? (acceptance.pass ? 'good' : 'poor') : 'none'}">${escapeHtml(verdict)}</span></h3>` +
+      `<h3>Verification ${acceptanceBadge(acceptance)}</h3>` +
       `<p class="muted">The calibration of session ${escapeHtml(calibratedBy || '?')} applied unchanged to the ` +
       `${Number((reply.samples || {}).total) || 0} samples of session ${escapeHtml(verifiedOn || '?')}.</p>` +
       '<dl class="facts">' +
@@ -26,9 +26,5 @@ export function renderVerification(reply, calibratedBy, verifiedOn) {
       `<dt>coverage</dt><dd><span id="verify-coverage">${typeof c.fraction === 'number' ? (100 * c.fraction).toFixed(0) : '—'}</span> %</dd>` +
       `${unit ? `<dt>sample units</dt><dd>${escapeHtml(unit)}</dd>` : ''}` +
       '</dl>' +
-      (acceptance && Array.isArray(acceptance.checks)
-        ? `<ul class="issues">${acceptance.checks.map((check) =>
-              `<li data-pass="${check.pass}">${escapeHtml(check.name)}: ${escapeHtml(JSON.stringify(check.value))} ` +
-              `(limit ${escapeHtml(JSON.stringify(check.limit))}) ${check.pass ? '✓' : '✗'}</li>`).join('')}</ul>`
-        : '');
+      acceptanceChecks(acceptance);
 }
