@@ -596,6 +596,10 @@ async function partOpen(context) {
 
   const replies = watchSamples(page);
   const samples = await collectAndStop(page, base, {}, PART1_SAMPLES, 'open', () => checkLiveFit(page, base));
+  await waitFor('the live fit labelled stopped', async () => (await data(page, '#live-card', 'state')) === 'stopped');
+  const stoppedText = await text(page, '#live-ready');
+  check(!/Ready to stop|Keep turning/.test(stoppedText) && /Fit/.test(stoppedText),
+        `open: after Stop the live fit says what to do next, not "ready to stop" ("${stoppedText}")`);
   await checkIncremental(base, await Promise.all(replies), samples);
   check(samples > PART1_CAP, `collected more samples (${samples}) than the drawing cap (${PART1_CAP})`);
   // Before any fit the session's live fit calibrates the cloud.
@@ -855,8 +859,23 @@ async function partGuidance(context) {
             `${pw.faceZ.toFixed(2)} wanted, in z of the room)`, JSON.stringify(poses));
   await page.screenshot({ path: path.join(outDir, 'browser-guidance.png') });
   await checkAxe(page, 'guidance for a 45° cap');
-  await page.click('#stop');
+  // Stopped by the daemon, not from the page (as a limit or another client stops it): the page
+  // asks for no pose any more, and its live fit is the stopped session's last one.
+  await apiPost(base, '/stop', {}, {});
   await waitFor('stopped', async () => (await text(page, '#state')) === 'stopped');
+  await waitFor('the guidance after the stop', async () => (await data(page, '#guide', 'state')) === 'stopped');
+  const after = await text(page, '#guide-text');
+  const wantAfter = await page.locator('#glyph-want').getAttribute('aria-label');
+  check(!after.includes('Next:') && !/turn the sensor so/.test(after) && /Fit/.test(after) &&
+            await data(page, '#guide', 'axis') === '' && !/axis/.test(wantAfter),
+        `guidance: a session stopped by the daemon asks for no next pose ("${after}"; wanted glyph "${wantAfter}")`);
+  await waitFor('the live fit labelled stopped', async () => (await data(page, '#live-card', 'state')) === 'stopped');
+  const liveAfter = await text(page, '#live-ready');
+  const liveTitle = await text(page, '#live-title');
+  check(/^Session stopped/.test(liveAfter) && !/Keep turning|Ready to stop/.test(liveAfter) &&
+            liveTitle === 'Last live fit of the stopped session',
+        `guidance: after the stop the live fit is the stopped session's last ("${liveTitle}": "${liveAfter}")`);
+  await checkAxe(page, 'session stopped by the daemon');
   check(problems.length === 0, 'guidance: no page errors or requests leaving the rig', problems.join('; '));
   await page.close();
 }

@@ -44,11 +44,21 @@ function axisName(d) {
   return `${d[a] < 0 ? '−' : '+'}${'XYZ'[a]}`;
 }
 
-// Renders the guidance; current = unit direction of the latest sample (or null).
-export function renderGuide(coverage, current) {
+// Renders the guidance; current = unit direction of the latest sample (or null); state = the
+// daemon's (idle, collecting, stopped). A pose is asked for only while collecting: after a stop
+// no turn adds samples, so what is left is to fit or to start again.
+export function renderGuide(coverage, current, state) {
   const guide = $('guide');
-  const want = wantedDirection(coverage ? coverage.hit : null);
-  if (!want) {
+  let want = wantedDirection(coverage ? coverage.hit : null);
+  guide.dataset.state = state || '';
+  if (want && state === 'stopped') {
+    guide.dataset.axis = '';
+    guide.dataset.want = '';
+    const seen = want.done ? 'every region of the sphere seen' : `${want.missing} regions of the sphere not seen`;
+    setText('guide-text', `Session stopped (${seen}): Fit to calibrate it, or Start a new session` +
+                              `${want.done ? '' : ' and turn the device through the regions it missed'}.`);
+    want = null;
+  } else if (!want) {
     guide.dataset.axis = '';
     setText('guide-text', 'Start a session and turn the device: the guidance follows the map.');
   } else if (want.done) {
@@ -64,7 +74,8 @@ export function renderGuide(coverage, current) {
                 'regions lie within 60° of that pose.');
   }
   drawGlyph($('glyph-now'), current, 'now');
-  drawGlyph($('glyph-want'), want && !want.done ? want.direction : null, 'wanted');
+  drawGlyph($('glyph-want'), want && !want.done ? want.direction : null, 'wanted',
+            state === 'stopped' ? 'none, the session stopped' : 'not known yet');
 }
 
 // The field's direction in the room as the glyphs draw it: down and to the north (into the
@@ -96,16 +107,16 @@ const apply = (R, p) => R.map((row) => row[0] * p[0] + row[1] * p[1] + row[2] * 
 // The sensor board turned into the pose in which the field (as it is now, or as wanted) points
 // along the room's field: the board, its chip face (+Z side) filled, its X, Y, Z axes labelled,
 // and the field as a fixed arrow beside it.
-function drawGlyph(canvas, direction, what) {
+function drawGlyph(canvas, direction, what, unknown = 'not known yet') {
   // Redrawn only when the pose would change visibly (status comes 4 times a second).
-  const key = direction ? direction.map((v) => v.toFixed(2)).join(',') : 'none';
+  const key = direction ? direction.map((v) => v.toFixed(2)).join(',') : `none ${unknown}`;
   if (canvas.dataset.drawn === key && canvas.width > 0) return;
   canvas.dataset.drawn = key;
   const pose = direction ? turnOnto(direction, FIELD_WORLD) : null;
   const label = direction ? `field ${what}: along the sensor's ${axisName(direction)} axis ` +
                                 `(${direction.map((v) => v.toFixed(2)).join(', ')}); the sensor drawn turned so that ` +
                                 `axis points along the field (down and to the north), chip face ${dot(apply(pose, [0, 0, 1]), [0, 0, 1]) >= 0 ? 'up' : 'down'}`
-                          : `field ${what}: not known yet`;
+                          : `field ${what}: ${unknown}`;
   canvas.setAttribute('aria-label', label);
   canvas.dataset.direction = direction ? direction.map((v) => v.toFixed(3)).join(',') : '';
   canvas.dataset.pose = pose ? pose.map((row) => row.map((v) => v.toFixed(4)).join(' ')).join(';') : '';

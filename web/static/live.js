@@ -1,8 +1,9 @@
 // The live fit while collecting (the daemon fits a snapshot every ~2 s; /status "live_fit"):
 // b, the field, σ, every quality figure beside its limit, and "ready to stop" once all pass.
+// After a stop it is labelled the stopped session's last live fit, with what to do next.
 // Shown only for the session on screen; its K, b calibrate the plotted cloud until a fit of
 // this session's own replaces it (result.js decides which calibration the plots use).
-import { $, escapeHtml, fmt, fmtPm, fromMicrotesla, unitName } from './format.js';
+import { $, escapeHtml, fmt, fmtPm, fromMicrotesla, setText, unitName } from './format.js';
 
 let live = null;  // the status's live_fit when it belongs to the session shown
 
@@ -42,16 +43,26 @@ export function onStatus(status) {
   live = fit && session && fit.session_id === session.id ? fit : null;
   const card = $('live-card');
   const collecting = status.state === 'collecting';
-  card.dataset.state = live ? (live.ready_to_stop ? 'ready' : 'not-ready') : 'none';
+  // After a stop the live fit is the session's last one: nothing is "ready to stop" any more.
+  const stopped = Boolean(live) && !collecting;
+  card.dataset.state = !live ? 'none' : stopped ? 'stopped' : live.ready_to_stop ? 'ready' : 'not-ready';
   const key = live ? `${live.session_id} ${live.samples}` : 'none';
   if (card.dataset.key === key && card.dataset.collecting === String(collecting)) return;
   card.dataset.key = key;
   card.dataset.collecting = String(collecting);
-  render(collecting);
+  setText('live-title', stopped ? 'Last live fit of the stopped session' : 'Live fit');
+  render(collecting, stopped ? session.stop_reason : null);
 }
 
-function render(collecting) {
+// What to do once the session stopped (stopReason: the session's, may be null).
+function afterStop(stopReason) {
+  return `Session stopped${stopReason ? ` (${stopReason})` : ''}: this was its last live fit. ` +
+         'Fit to calibrate it, or Start a new session.';
+}
+
+function render(collecting, stopReason) {
   const ready = $('live-ready');
+  const stopped = !collecting && live;
   if (!live) {
     ready.textContent = collecting ? 'Collecting: the first live fit comes after 50 samples.' : 'No live fit (it runs while collecting).';
     $('live-facts').innerHTML = '';
@@ -59,14 +70,20 @@ function render(collecting) {
     return;
   }
   if (live.refusal) {
-    ready.textContent = `Keep turning: no fit yet (${live.refusal.message}).`;
+    ready.textContent = stopped ? `${afterStop(stopReason)} It fitted nothing (${live.refusal.message}).`
+                                : `Keep turning: no fit yet (${live.refusal.message}).`;
     $('live-facts').innerHTML = '';
     $('live-checks').innerHTML = '';
     return;
   }
   const failing = live.quality.checks.filter((c) => !c.pass).map((c) => checkName(c.code));
-  ready.textContent = live.ready_to_stop ? `Ready to stop: coverage and quality pass${collecting ? ' — press Stop, then Fit' : ''}.`
-                                         : `Keep turning: ${failing.join(', ') || 'not all checks pass'} not there yet.`;
+  if (stopped) {
+    ready.textContent = `${afterStop(stopReason)} ${live.ready_to_stop ? 'Its coverage and quality passed.'
+                                                                       : `Not there: ${failing.join(', ') || 'not all checks pass'}.`}`;
+  } else {
+    ready.textContent = live.ready_to_stop ? 'Ready to stop: coverage and quality pass — press Stop, then Fit.'
+                                           : `Keep turning: ${failing.join(', ') || 'not all checks pass'} not there yet.`;
+  }
   const unit = unitName(live.units);
   const u = unit ? ` ${escapeHtml(unit)}` : '';
   const c = live.calibration;
@@ -84,6 +101,6 @@ function render(collecting) {
         const name = checkName(check.code);
         const limit = `${check.smaller_is_worse ? '≥' : '≤'} ${show(check.marginal)}`;
         return `<tr data-code="${escapeHtml(check.code)}" data-pass="${check.pass}"><td>${escapeHtml(name)}</td>` +
-               `<td>${show(check.value)}</td><td>${limit}</td><td>${check.pass ? '✓ pass' : '✗ not yet'}</td></tr>`;
+               `<td>${show(check.value)}</td><td>${limit}</td><td>${check.pass ? '✓ pass' : stopped ? '✗ fail' : '✗ not yet'}</td></tr>`;
       }).join('');
 }

@@ -69,7 +69,7 @@ function render(status) {
   renderCoverage(coverage, source);
   const current = currentDirection(status, calibration);
   setMarker(current);
-  renderGuide(coverage, current);
+  renderGuide(coverage, current, status.state);
   renderButtons(status, reachable, busy);
   reviewError(status.state, reconnectedPending);
   reconnectedPending = false;
