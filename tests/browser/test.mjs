@@ -778,7 +778,7 @@ async function acceptanceShown(page, base) {
   const historyFailing = await row.locator('li[data-pass="false"]').allTextContents();
   const value = failed.acceptance.checks[0].value;
   check(badge.trim() === 'acceptance: FAIL' && failing.length === 1 && failing[0].startsWith('radius_std_max: ') &&
-            failing[0].includes('(limit 1e-9)') && failing[0].includes(JSON.stringify(value)) &&
+            failing[0].includes('(limit 1e-9)') && failing[0].includes(`: ${Number(value.toPrecision(4))} (`) &&
             historyFailing.length === 1 && historyFailing[0] === failing[0],
         `acceptance: a fit failing its limits shows FAIL beside the verdict ${await data(page, '#verdict', 'verdict')}, ` +
             `in the result and the history ("${failing[0]}")`);

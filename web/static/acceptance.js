@@ -19,9 +19,12 @@ export function acceptanceBadge(acceptance, none = 'no acceptance limits set') {
          `${escapeHtml(text)}</span>`;
 }
 
+// A value or limit: a number to 4 significant digits (0.007257, 1e-9), else its JSON.
+const checkValue = (v) => (typeof v === 'number' ? String(Number(v.toPrecision(4))) : JSON.stringify(v));
+
 // One check: "coverage_min: 0.95 (limit 0.99) ✗", with the reason when the value is missing.
 function checkText(check) {
-  return `${check.name}: ${JSON.stringify(check.value)} (limit ${JSON.stringify(check.limit)}) ` +
+  return `${check.name}: ${checkValue(check.value)} (limit ${checkValue(check.limit)}) ` +
          `${check.pass ? '✓' : '✗'}${check.reason ? ` — ${check.reason}` : ''}`;
 }
 
