@@ -415,7 +415,8 @@ TEST_F(Fleet, TheSessionAndEveryExportNameTheSessionTheLabelTheChipAndTheBridge)
     ASSERT_EQ(exported.status, 200) << format << ": " << exported.body;
     const std::string& text = exported.body;
     EXPECT_NE(text.find("session: " + id + "\n"), std::string::npos) << text;
-    EXPECT_NE(text.find("chip: hmc5883l\n"), std::string::npos) << text;
+    // The chip, then who named it (the exports' tests hold the wording).
+    EXPECT_NE(text.find("chip: hmc5883l ("), std::string::npos) << text;
     EXPECT_NE(text.find("bridge: sim"), std::string::npos) << text;
     EXPECT_NE(text.find("label: unit * / 7?int oops;\n"), std::string::npos) << text;
     EXPECT_EQ(text.find("\nint oops;"), std::string::npos) << text;
