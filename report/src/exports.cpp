@@ -47,6 +47,7 @@
 #include <limits>
 #include <optional>
 #include <string>
+#include <string_view>
 
 #include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
@@ -187,9 +188,7 @@ std::string comment_text(const json& value) {
 // What the chip line adds about who named the chip (the result's "chip_source"), so an
 // autopilot's file says whether its frame was the device's word, the operator's or a guess.
 // `frame_from_chip`: the export's frame follows the chip (no driver option, a frame that differs
-// between drivers). Under 99 bytes with its chip: ArduPilot's defaults-file loader reads a line in
-// 99-byte pieces (AP_Param::read_param_defaults_file, char line[100]) and parses the rest of a
-// longer '#' line as a parameter.
+// between drivers).
 std::string chip_source_note(const json& result, bool frame_from_chip) {
   const auto found = result.find("chip_source");
   if (found == result.end() || !found->is_string()) return {};
@@ -530,6 +529,44 @@ void check_ardupilot_limits(const Eigen::Vector3d& ofs, const Eigen::Matrix3d& m
                             " mG is outside ArduPilot's 150..950 mG (FIELD_RADIUS_MIN/MAX)");
 }
 
+// ArduPilot's defaults-file loader reads a line with fgets(line, 99) into char line[100]
+// (AP_Param::count_defaults_in_file, read_param_defaults_file): a longer line's rest comes as
+// a line of its own, parsed as NAME VALUE when it does not start with '#' (an older SD-card
+// loader panics on an unknown name). So every comment line is wrapped to at most 97 characters
+// and its newline; a word longer than that (a label without blanks) is cut.
+constexpr std::size_t kArduPilotLineMax = 97;
+
+// A comment line as lines of at most kArduPilotLineMax characters, broken at blanks.
+void append_wrapped_comment(std::string& out, std::string_view line) {
+  constexpr std::string_view kGoOn = "#   ";  // the rest of a broken comment line
+  std::string_view prefix;
+  while (prefix.size() + line.size() > kArduPilotLineMax) {
+    const std::size_t room = kArduPilotLineMax - prefix.size();
+    std::size_t cut = line.rfind(' ', room);
+    if (cut == std::string_view::npos || cut <= 2) cut = room;  // not the blank after "#"
+    ((out += prefix) += line.substr(0, cut)) += '\n';
+    line.remove_prefix(cut);
+    while (!line.empty() && line.front() == ' ') line.remove_prefix(1);
+    prefix = kGoOn;
+  }
+  ((out += prefix) += line) += '\n';
+}
+
+std::string wrapped_for_ardupilot(std::string_view text) {
+  std::string out;
+  while (!text.empty()) {
+    const std::size_t end = std::min(text.find('\n'), text.size());
+    const std::string_view line = text.substr(0, end);
+    if (line.size() > kArduPilotLineMax && line.front() == '#') {
+      append_wrapped_comment(out, line);
+    } else {
+      (out += line) += '\n';
+    }
+    text.remove_prefix(std::min(end + 1, text.size()));
+  }
+  return out;
+}
+
 std::string render_ardupilot(const StoredCalibration& cal, const json& result,
                              const ExportOptions& options) {
   const PhysicalCalibration p = physical(cal, Unit::milligauss, "ArduPilot");
@@ -550,16 +587,16 @@ std::string render_ardupilot(const StoredCalibration& cal, const json& result,
   out +=
       "# ArduPilot parameters (Mission Planner .param file, NAME,VALUE) for the first compass;\n";
   out += "# use COMPASS_OFS2_/DIA2_/ODI2_/SCALE2/ORIENT2/EXTERN2 for the second.\n";
-  out += std::string("# Frame: the ") + f.name + " driver (" + f.ardupilot_range + ", axes " +
-         "(-x, y, -z) of the datasheet's),\n#";
+  out += std::string("# Frame: the ") + f.name + " driver (" + f.ardupilot_range +
+         "),\n# axes (-x, y, -z) of the datasheet's,";
   if (options.external) {
     out += std::string(" external: the driver's ") + f.ardupilot_external_turn.name +
-           ", then the rotation Compass::_probe_external_i2c_compasses\n# probes it with, " +
+           ",\n# then the rotation Compass::_probe_external_i2c_compasses probes it with, " +
            f.ardupilot_external_probe.name + ",\n# then orientation " +
            std::to_string(options.orient) + " (COMPASS_ORIENT).\n";
     out += "# A board whose hwdef probes this compass with another rotation needs another file.\n";
   } else {
-    out += " internal, probed with ROTATION_NONE, then orientation " +
+    out += " internal, probed with ROTATION_NONE,\n# then orientation " +
            std::to_string(options.orient) + " (the board's AHRS_ORIENTATION, not set here).\n";
     out +=
         "# A board may probe its internal compass rotated (its hwdef COMPASS lines,\n"
@@ -589,7 +626,7 @@ std::string render_ardupilot(const StoredCalibration& cal, const json& result,
   out += "COMPASS_SCALE,1\n";
   out += "COMPASS_EXTERNAL," + std::string(options.external ? "1" : "0") + "\n";
   if (options.external) out += "COMPASS_ORIENT," + std::to_string(options.orient) + "\n";
-  return out;
+  return wrapped_for_ardupilot(out);
 }
 
 // PX4's own checks of a calibration: its mag calibration warns of saturation beyond an offset of

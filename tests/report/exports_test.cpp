@@ -294,6 +294,73 @@ TEST(ArdupilotExport, UpperFormBecomesTheSymmetricMatrixOfTheSameEllipsoid) {
   }
 }
 
+// ArduPilot's defaults-file loader as its source reads a file (AP_Param::count_defaults_in_file):
+// fgets(line, 99) into char line[100], so a longer line comes in pieces, and a piece not starting
+// with '#' is parsed as NAME VALUE (split at ", =\t").
+std::vector<std::string> ardupilot_loader_pieces(const std::string& text) {
+  std::vector<std::string> pieces;
+  std::size_t at = 0;
+  while (at < text.size()) {
+    const std::size_t newline = text.find('\n', at);
+    const std::size_t line_end = newline == std::string::npos ? text.size() : newline + 1;
+    const std::size_t end = std::min(line_end, at + 98);
+    pieces.push_back(text.substr(at, end - at));
+    at = end;
+  }
+  return pieces;
+}
+
+TEST(ArdupilotExport, EveryLineReachesTheDefaultsLoaderWhole) {
+  // The longest comment lines: the upper form's note, the frame lines, and a label of 200 bytes
+  // with blanks and one without, a by-id bridge path and a USB product name.
+  for (const std::string& label : {std::string(200, 'L'), [] {
+                                     std::string words;
+                                     while (words.size() < 195)
+                                       words += "rig bench COMPASS_OFS_X 3 ";
+                                     return words;
+                                   }()}) {
+    for (const bool external : {false, true}) {
+      json result = result_json_for(upper_test_K(), Eigen::Vector3d(-63.16, -209.61, -38.62), 480.0,
+                                    Units::milligauss, fit::Form::upper);
+      result["session_id"] = "20261224-083506-1";
+      result["label"] = label;
+      result["bridge"] = {{"path", "/dev/magcal-bridge"},
+                          {"kind", "tty"},
+                          {"by_id",
+                           "/dev/serial/by-id/usb-Arduino__www.arduino.cc__0043_"
+                           "75833353035351F0E1A1-if00"},
+                          {"usb",
+                           {{"vendor_id", "2341"},
+                            {"product_id", "0043"},
+                            {"serial", "75833353035351F0E1A1"},
+                            {"product", "Arduino Uno"}}}};
+      ExportOptions options;
+      options.external = external;
+      const std::string text = render_export(result, ExportFormat::ardupilot, options);
+      std::size_t params = 0;
+      for (const std::string& piece : ardupilot_loader_pieces(text)) {
+        ASSERT_EQ(piece.back(), '\n') << "a line longer than the loader's buffer: " << piece;
+        if (piece.front() == '#') continue;
+        ++params;
+        EXPECT_EQ(piece.rfind("COMPASS_", 0), 0u) << "not a parameter line: " << piece;
+      }
+      EXPECT_EQ(params, external ? 12u : 11u) << text;
+      // The label is all there, over its continued lines (blanks aside: it breaks at them).
+      std::string joined;
+      for (const std::string& piece : ardupilot_loader_pieces(text)) {
+        joined += piece.rfind("#   ", 0) == 0 ? piece.substr(4) : "\n" + piece;
+      }
+      const auto without_blanks = [](std::string s) {
+        std::erase_if(s, [](char c) { return c == ' ' || c == '\n'; });
+        return s;
+      };
+      EXPECT_NE(without_blanks(joined).find("#label:" + without_blanks(label) + "#"),
+                std::string::npos)
+          << joined;
+    }
+  }
+}
+
 TEST(ArdupilotExport, RawCountsAreRefusedNotExportedWithAWarning) {
   const Eigen::Vector3d b(-63.16, -209.61, -38.62);
   const json result = result_json_for(upper_test_K(), b, 230.0, Units::counts, fit::Form::upper);
