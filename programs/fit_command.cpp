@@ -63,8 +63,8 @@ constexpr const char* kFitAbout =
     "line in 100 (a serial glitch: --skip-bad skips it), else two sensors, an error), and gzip\n"
     "files (FILE ending in .gz).\n"
     "Samples in counts (or with no --units) with an axis at the chip's overflow marker (HMC5883L\n"
-    "-4096, QMC5883L -32768 or 32767; the chip of the \"# chip:\" line, else --driver's, else\n"
-    "the HMC5883L, as magcal decode's --chip) are not fitted, counted in samples.overflow.\n";
+    "-4096, QMC5883L -32768 or 32767; the chip of the \"# chip:\" line, else the HMC5883L, as\n"
+    "magcal decode's --chip) are not fitted, counted in samples.overflow.\n";
 
 struct FitCommandOptions {
   fit::FitOptions fit;
@@ -257,24 +257,21 @@ std::optional<report::Driver> export_chip(const FitCommandOptions& options,
 }
 
 // The chip whose overflow markers (protocol::is_overflow_count) the samples may hold, and why
-// that chip: the one the file names ("# chip:"), else --driver's, else the HMC5883L, as magcal
-// decode takes a text line's chip. None for samples in a field unit (a marker is a count, and
-// magcal decode checks none in --input-units uT either) or a chip named but not known here.
-std::optional<std::pair<protocol::Chip, std::string>> overflow_chip(
-    const FitCommandOptions& options, const input::SampleFile& file, report::Units units) {
+// that chip: the one the file names ("# chip:"), else the HMC5883L, as magcal decode takes a
+// text line's chip (--driver cannot name it: it is an export's option, and the autopilot exports
+// refuse counts). None for samples in a field unit (a marker is a count, and magcal decode
+// checks none in --input-units uT either) or a chip named but not known here.
+std::optional<std::pair<protocol::Chip, std::string>> overflow_chip(const input::SampleFile& file,
+                                                                    report::Units units) {
   if (units != report::Units::counts && units != report::Units::unknown) return std::nullopt;
   if (!file.chip.empty()) {
     const std::optional<protocol::Chip> chip = protocol::parse_chip(file.chip);
     if (!chip) return std::nullopt;
     return std::pair{*chip, std::string("the chip the file names")};
   }
-  if (options.export_options.driver) {
-    if (const auto chip = protocol::parse_chip(report::to_string(*options.export_options.driver)))
-      return std::pair{*chip, std::string("--driver's chip")};
-  }
   return std::pair{protocol::Chip::hmc5883l,
                    std::string("the file names no chip: taken as magcal decode takes it; "
-                               "--driver qmc5883l for a QMC5883L")};
+                               "a \"# chip: qmc5883l\" line before the data names a QMC5883L")};
 }
 
 int run(int argc, char** argv) {
@@ -329,7 +326,7 @@ int run(int argc, char** argv) {
                        ", the samples in " + report::to_string(fit_options.units));
   }
   std::size_t overflow = 0;
-  if (const auto chip = overflow_chip(options, file, fit_options.units)) {
+  if (const auto chip = overflow_chip(file, fit_options.units)) {
     const auto in_overflow = [c = chip->first](const Eigen::Vector3d& sample) {
       return protocol::is_overflow_count(c, sample.x()) ||
              protocol::is_overflow_count(c, sample.y()) ||

@@ -378,9 +378,8 @@ TEST_F(FitCommand, OverflowMarkersOfAnHmc5883lInCountsAreNotFittedButCounted) {
     // A QMC5883L's -4096 is a reading, and so is a field unit's: fitted.
     const fs::path qmc = write_file("qmc.txt", with_overflow_lines("# chip: qmc5883l\n", fmt));
     const fs::path plain = write_file("plain.txt", with_overflow_lines("", fmt));
-    for (const std::vector<std::string>& args : {std::vector<std::string>{qmc.string()},
-                                                 {"--driver", "qmc5883l", plain.string()},
-                                                 {"--units", "uT", plain.string()}}) {
+    for (const std::vector<std::string>& args :
+         {std::vector<std::string>{qmc.string()}, {"--units", "uT", plain.string()}}) {
       const RunResult kept = run(args);
       ASSERT_EQ(kept.exit_status, 0) << kept.err;
       const json result = json::parse(kept.out);
