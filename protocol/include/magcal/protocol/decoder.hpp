@@ -162,7 +162,7 @@ inline std::optional<Units> parse_units(const std::string& text) {
 
 // Sensitivity of a gain setting in LSB per gauss, from the datasheets:
 //   HMC5883L CRB GN = 0..7 -> 1370, 1090, 820, 660, 440, 390, 330, 230 (default GN = 1)
-//   QMC5883L CR2 RNG = 0 (+-2 G) -> 12000, 1 (+-8 G) -> 3000
+//   QMC5883L CR1 (0x09) RNG bits 5:4 = 0 (+-2 G) -> 12000, 1 (+-8 G) -> 3000
 // nullopt for a code the chip does not have. Inline: the binary decoder checks every frame's
 // gain code with it, and an out-of-line call was 12 % of `magcal decode`.
 inline std::optional<double> lsb_per_gauss(Chip chip, std::uint8_t gain_code) {

@@ -8,7 +8,7 @@
  *   3       1     length: bytes from offset 4 up to the CRC (10 in version 1)
  *   4       2     sequence number, big-endian, +1 per frame, wraps at 65536
  *   6       1     chip id (MAGCAL_CHIP_*; MAGCAL_CHIP_NONE = a heartbeat: bridge alive, no sensor)
- *   7       1     gain code (HMC5883L: CRB GN bits 0..7; QMC5883L: CR2 RNG 0 = +-2 G, 1 = +-8 G)
+ *   7       1     gain code (HMC5883L: CRB GN bits 0..7; QMC5883L: CR1 RNG 0 = +-2 G, 1 = +-8 G)
  *   8       6     the chip's data registers verbatim, in the chip's order
  *                 HMC5883L: regs 0x03..0x08 = X, Z, Y, each big-endian int16
  *                 QMC5883L: regs 0x00..0x05 = X, Y, Z, each little-endian int16
