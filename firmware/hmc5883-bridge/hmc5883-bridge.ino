@@ -28,6 +28,11 @@
 #include <magcal/protocol/frame.h>  // -I<repo>/protocol/include
 #endif
 
+// The host keeps its unanswered commands within this many bytes (command.h); a smaller receive
+// buffer would drop some of them while the sketch is busy.
+static_assert(SERIAL_RX_BUFFER_SIZE >= MAGCAL_BRIDGE_RX_BUFFER,
+              "the serial receive buffer is smaller than hosts assume");
+
 namespace {
 
 enum class Sensor : uint8_t {

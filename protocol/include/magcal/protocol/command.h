@@ -40,6 +40,12 @@
 /* Largest frames, sync to CRC. */
 #define MAGCAL_COMMAND_MAX_SIZE (7u + MAGCAL_CMD_MAX_ARGS + 2u)
 #define MAGCAL_ACK_MAX_SIZE (8u + MAGCAL_ACK_MAX_PAYLOAD + 2u)
+/* The bridge's serial receive buffer: the Arduino core's SERIAL_RX_BUFFER_SIZE on an ATmega328P
+ * (HardwareSerial.h). Its ring holds one byte less, and a byte arriving when it is full is dropped
+ * without a NAK, e.g. while a self-test blocks the sketch for ~40 ms. So a host keeps at most
+ * MAGCAL_BRIDGE_RX_BUFFER - 1 bytes of commands unanswered (written, neither acked nor timed out).
+ */
+#define MAGCAL_BRIDGE_RX_BUFFER 64u
 
 /* Command codes; the argument bytes, and the payload of the OK ack. */
 #define MAGCAL_CMD_IDENTIFY 0x01u
