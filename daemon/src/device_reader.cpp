@@ -28,6 +28,11 @@ constexpr int kIdentifyAttempts = 5;
 // At most this many commands wait at once; more are refused (a client flooding the API must
 // not grow the table without bound).
 constexpr std::size_t kMaxPending = 16;
+// Bytes of unanswered commands the bridge can hold: its receive ring keeps one byte less than
+// its size, and drops what comes beyond while the sketch is busy (a self-test blocks ~40 ms).
+// Commands past this wait here, in order, until an ack or a timeout makes room.
+constexpr std::size_t kBridgeRxBytes = MAGCAL_BRIDGE_RX_BUFFER - 1;
+static_assert(MAGCAL_COMMAND_MAX_SIZE <= kBridgeRxBytes);
 }  // namespace
 
 constexpr EnumName<SensorState> kSensorStateNames[] = {{SensorState::present, "present"},
@@ -349,20 +354,44 @@ void DeviceReader::start_command(protocol::Command command, const std::vector<st
                                      args.data(), args.size()));
   Pending pending;
   pending.command = static_cast<std::uint8_t>(command);
-  pending.sent_at = Clock::now();
+  pending.frame_bytes = frame.size();
+  pending.frame = std::move(frame);
   pending.timer = std::make_unique<asio::steady_timer>(io_);
   pending.done = std::move(done);
+  // The timeout counts from the request, queued time included: it is how long the caller waits.
   pending.timer->expires_after(timeout);
   pending.timer->async_wait([this, sequence](const boost::system::error_code& error) {
     if (error) return;  // cancelled: answered or failed already
     const auto found = pending_.find(sequence);
     if (found == pending_.end()) return;
+    // Unanswered: its bytes were lost or eaten, so they no longer take room. One still queued is
+    // never sent (unsent_ skips sequences gone from pending_).
+    if (found->second.sent) bytes_in_flight_ -= found->second.frame_bytes;
     auto finished = std::move(found->second.done);
     pending_.erase(found);
     finished(CommandResult{});  // timeout
+    send_unsent();
   });
   pending_.emplace(sequence, std::move(pending));
-  write_queue_.push_back(std::move(frame));
+  unsent_.push_back(sequence);
+  send_unsent();
+}
+
+void DeviceReader::send_unsent() {
+  while (!unsent_.empty()) {
+    const auto found = pending_.find(unsent_.front());
+    if (found == pending_.end()) {  // timed out while queued
+      unsent_.pop_front();
+      continue;
+    }
+    Pending& pending = found->second;
+    if (bytes_in_flight_ + pending.frame_bytes > kBridgeRxBytes) break;
+    bytes_in_flight_ += pending.frame_bytes;
+    pending.sent = true;
+    pending.sent_at = Clock::now();
+    write_queue_.push_back(std::move(pending.frame));
+    unsent_.pop_front();
+  }
   if (!writing_) write_next();
 }
 
@@ -392,7 +421,7 @@ void DeviceReader::on_acks(const std::vector<protocol::Ack>& acks) {
   for (const protocol::Ack& ack : acks) {
     const auto found = pending_.find(ack.sequence);
     // An answer to nothing we wait for (late after a timeout, or another host's): dropped.
-    if (found == pending_.end()) continue;
+    if (found == pending_.end() || !found->second.sent) continue;
     // A NAK BAD_CRC echoes a damaged code; anything else must name the command sent.
     if (ack.command != found->second.command && ack.status != protocol::AckStatus::bad_crc)
       continue;
@@ -407,15 +436,19 @@ void DeviceReader::on_acks(const std::vector<protocol::Ack>& acks) {
     result.round_trip_ms =
         std::chrono::duration<double, std::milli>(now - found->second.sent_at).count();
     found->second.timer->cancel();
+    bytes_in_flight_ -= found->second.frame_bytes;
     auto finished = std::move(found->second.done);
     pending_.erase(found);
     finished(std::move(result));
   }
+  send_unsent();
 }
 
 void DeviceReader::fail_pending() {
   auto pending = std::move(pending_);
   pending_.clear();
+  unsent_.clear();
+  bytes_in_flight_ = 0;
   write_queue_.clear();
   for (auto& [sequence, command] : pending) {
     command.timer->cancel();

@@ -147,6 +147,7 @@ class DeviceReader {
   // I/O thread: queue a command frame, with `done` called once (answer, timeout, disconnect).
   void start_command(protocol::Command command, const std::vector<std::uint8_t>& args,
                      std::chrono::milliseconds timeout, std::function<void(CommandResult)> done);
+  void send_unsent();  // hands queued commands to the writer while the bridge can hold them
   void write_next();
   void on_acks(const std::vector<protocol::Ack>& acks);
   void fail_pending();  // disconnect: every pending command ends `disconnected`
@@ -157,6 +158,9 @@ class DeviceReader {
   // One command waiting for its ack (I/O thread only).
   struct Pending {
     std::uint8_t command = 0;
+    std::vector<std::uint8_t> frame;  // until handed to the writer
+    std::size_t frame_bytes = 0;
+    bool sent = false;  // written (or being written) to the bridge
     Clock::time_point sent_at;
     std::unique_ptr<boost::asio::steady_timer> timer;
     std::function<void(CommandResult)> done;
@@ -179,6 +183,8 @@ class DeviceReader {
   std::vector<protocol::Ack> acks_;           // reused per read
   std::vector<std::uint8_t> sample_bytes_;    // a read without its acks, for decoder_; reused
   std::map<std::uint16_t, Pending> pending_;  // by sequence number
+  std::deque<std::uint16_t> unsent_;  // sequences waiting for room in the bridge, oldest first
+  std::size_t bytes_in_flight_ = 0;   // of sent commands neither answered nor timed out
   std::deque<std::vector<std::uint8_t>> write_queue_;
   bool writing_ = false;
   std::uint16_t next_sequence_ = 1;

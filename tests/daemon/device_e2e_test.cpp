@@ -8,8 +8,10 @@
 #include <algorithm>
 #include <atomic>
 #include <ctime>
+#include <deque>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <sstream>
 #include <thread>
 
@@ -398,6 +400,69 @@ TEST(DeviceApi, ABridgeThatDoesNotAnswerTheSelfTestGives504AndAGainChangeIsRecor
   EXPECT_EQ(device["gain_changes"][0]["from"], 1);
   EXPECT_EQ(device["gain_changes"][0]["to"], 5);
   EXPECT_EQ(device["gain_changes"][0]["session_samples"], 10);
+}
+
+// The firmware's receive buffer holds MAGCAL_BRIDGE_RX_BUFFER - 1 bytes and drops what comes
+// beyond while the sketch is busy. A bridge played here answers only while it holds that much
+// (or the last command): magcald must never have more unanswered, and every client is answered.
+TEST(DeviceApi, ConcurrentCommandsNeverOverrunTheBridgesReceiveBuffer) {
+  constexpr unsigned kClients = 12;
+  constexpr std::size_t kHeld = MAGCAL_BRIDGE_RX_BUFFER - 1;
+  PtyPair pty;
+  auto daemon = start_daemon({"--device", pty.slave_path(), "--format", "binary"});
+  PlayedBridge identifying;
+  ASSERT_TRUE(wait_until(
+      [&] {
+        identifying.serve(pty, 1);
+        return bridge_known(*daemon);
+      },
+      20s));
+  std::vector<std::future<HttpResult>> clients;
+  for (unsigned i = 0; i < kClients; ++i)
+    clients.push_back(std::async(std::launch::async, [&] { return daemon->get("/device"); }));
+  magcal::protocol::CommandParser parser;
+  std::deque<magcal::protocol::CommandFrame> unanswered;
+  std::size_t unanswered_bytes = 0, most_unanswered_bytes = 0;
+  unsigned seen = 0, answered = 0;
+  const bool all = wait_until(
+      [&] {
+        struct pollfd ready {};
+        ready.fd = pty.master_fd();
+        ready.events = POLLIN;
+        if (::poll(&ready, 1, 10) == 1) {
+          std::uint8_t buffer[256];
+          const ssize_t n = ::read(pty.master_fd(), buffer, sizeof buffer);
+          std::vector<magcal::protocol::CommandFrame> frames;
+          if (n > 0) parser.feed(buffer, static_cast<std::size_t>(n), frames);
+          for (const auto& frame : frames) {
+            unanswered.push_back(frame);
+            unanswered_bytes += MAGCAL_COMMAND_MAX_SIZE - MAGCAL_CMD_MAX_ARGS + frame.arg_count;
+            ++seen;
+          }
+          most_unanswered_bytes = std::max(most_unanswered_bytes, unanswered_bytes);
+        }
+        // Answer the oldest only when the buffer is full, or nothing more can come.
+        while (!unanswered.empty() &&
+               (unanswered_bytes + MAGCAL_COMMAND_MAX_SIZE > kHeld || seen == kClients)) {
+          const auto frame = unanswered.front();
+          unanswered.pop_front();
+          unanswered_bytes -= MAGCAL_COMMAND_MAX_SIZE - MAGCAL_CMD_MAX_ARGS + frame.arg_count;
+          const std::uint8_t payload[MAGCAL_IDENTIFY_PAYLOAD] = {
+              1, 0, MAGCAL_CHIP_HMC5883L, 'H', '4', '3', 75, 1, 1};
+          std::vector<std::uint8_t> ack(MAGCAL_ACK_MAX_SIZE);
+          ack.resize(magcal_ack_encode(ack.data(), frame.sequence, frame.command, MAGCAL_ACK_OK,
+                                       payload, sizeof payload));
+          pty.write(ack);
+          ++answered;
+        }
+        return answered == kClients;
+      },
+      20s);
+  std::printf("%u clients: at most %zu command bytes unanswered (the bridge holds %zu)\n", kClients,
+              most_unanswered_bytes, kHeld);
+  EXPECT_TRUE(all) << "answered " << answered << " of " << kClients;
+  EXPECT_LE(most_unanswered_bytes, kHeld);
+  for (auto& client : clients) EXPECT_EQ(client.get().status, 200);
 }
 
 TEST(DeviceApi, ATextDeviceHasNoCommands) {
