@@ -5,8 +5,10 @@
 #include <gtest/gtest.h>
 
 #include <cstdio>
+#include <future>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "hil_bench.hpp"
 #include "hmc5883l_model.hpp"
@@ -361,6 +363,120 @@ TEST(Commands, SelfTestThroughMagcaldPassesHealthyAndFailsBrokenWithTheReason) {
     }
     s.expect_clean_stream();
   }
+}
+
+// A dozen clients asking identify while a self-test keeps the sketch from reading: the ones
+// beyond what the bridge can hold (and beyond magcald's HTTP workers) wait, and all are answered
+// with the data stream intact.
+TEST(Commands, ADozenClientsAskingDuringASelfTestAreAllAnswered) {
+  constexpr int kClients = 12;
+  Streaming s(false);
+  ASSERT_TRUE(s.bench.while_simulating([&] {
+    return wait_until([&] { return s.bench.daemon().status()["device"]["bridge"].is_object(); },
+                      20s);
+  }));
+  // The self-test reaches the bridge first: only then do the clients ask.
+  const std::uint64_t delivered = s.bench.host_bytes_delivered();
+  auto self_test =
+      std::async(std::launch::async, [&] { return s.bench.daemon().post("/selftest"); });
+  const std::uint64_t give_up_us = s.bench.rig().now_us() + 20'000'000;
+  while (s.bench.host_bytes_delivered() < delivered + 9 && s.bench.rig().now_us() < give_up_us)
+    s.bench.run_until_us(s.bench.rig().now_us() + 100, {}, 100);
+  ASSERT_GE(s.bench.host_bytes_delivered(), delivered + 9);
+  std::vector<std::future<magcal::testing::HttpResult>> clients;
+  for (int i = 0; i < kClients; ++i)
+    clients.push_back(
+        std::async(std::launch::async, [&] { return s.bench.daemon().get("/device"); }));
+  // The bridge is held (not simulated) until magcald wrote all it will before an ack: the six
+  // identifies that fit beside the self-test.
+  ASSERT_TRUE(wait_until([&] { return s.bench.host_bytes_waiting() >= 6 * 9; }, 20s));
+  const auto statuses = s.bench.while_simulating([&] {
+    std::vector<int> out;
+    for (auto& client : clients) out.push_back(client.get().status);
+    out.push_back(self_test.get().status);
+    return out;
+  });
+  int answered = 0;
+  for (int status : statuses) answered += status == 200 ? 1 : 0;
+  std::printf("HIL %d clients asking identify during a self-test: %d of %d answered 200\n",
+              kClients, answered, kClients + 1);
+  EXPECT_EQ(answered, kClients + 1);
+  s.expect_clean_stream();
+}
+
+// The overrun itself, staged so it must happen without flow control: a self-test (written by
+// the test, as another host on the line would) and right behind it seven rate changes from
+// magcald, 70 bytes, arriving while the sketch reads nothing for ~40 ms. The bridge holds 63;
+// magcald must send no more than that before an ack.
+TEST(Commands, RateChangesBehindASelfTestAreAllAnswered) {
+  constexpr int kClients = 7;  // of magcald's 8 HTTP workers
+  Streaming s(false);
+  ASSERT_TRUE(s.bench.while_simulating([&] {
+    return wait_until([&] { return s.bench.daemon().status()["device"]["bridge"].is_object(); },
+                      20s);
+  }));
+  // The rate can be changed between sessions only.
+  ASSERT_EQ(s.bench.while_simulating([&] { return s.bench.daemon().post("/stop").status; }), 200);
+  // Each change asks identify first: those are answered, their acks held back from magcald.
+  s.bench.hold_output(true);
+  const std::size_t acks_before = s.bench.acks().size();
+  std::vector<std::future<magcal::testing::HttpResult>> clients;
+  for (int i = 0; i < kClients; ++i)
+    clients.push_back(std::async(std::launch::async, [&] {
+      return s.bench.daemon().post("/device/config", R"({"rate_hz": 75})");
+    }));
+  const std::uint64_t give_up_us = s.bench.rig().now_us() + 20'000'000;
+  while (s.bench.acks().size() < acks_before + kClients && s.bench.rig().now_us() < give_up_us)
+    s.bench.run_until_us(s.bench.rig().now_us() + 100, {}, 100);
+  ASSERT_EQ(s.bench.acks().size(), acks_before + kClients);
+  // The self-test goes in first; then magcald gets the acks and sends the rate changes behind it.
+  const std::uint16_t self_test = s.bench.send_command(Command::self_test);
+  s.bench.release_output();
+  s.bench.hold_output(false);
+  // As many as fit (six of 10 bytes); without flow control, all seven.
+  ASSERT_TRUE(wait_until([&] { return s.bench.host_bytes_waiting() >= 9 + 6 * 10; }, 20s));
+  const auto statuses = s.bench.while_simulating([&] {
+    std::vector<int> out;
+    for (auto& client : clients) out.push_back(client.get().status);
+    return out;
+  });
+  int answered = 0;
+  for (int status : statuses) answered += status == 200 ? 1 : 0;
+  std::printf("HIL %d rate changes behind a self-test: %d answered 200\n", kClients, answered);
+  EXPECT_EQ(answered, kClients);
+  const auto ack = s.bench.await_ack(self_test);
+  ASSERT_TRUE(ack.has_value());
+  EXPECT_EQ(ack->status, AckStatus::ok);
+}
+
+// Commands the bridge never saw time out, and the room they took is given back: the next ones
+// are sent and answered.
+TEST(Commands, CommandsLostByADeafBridgeTimeOutAndTheNextAreAnswered) {
+  constexpr int kClients = 8;  // one more than the bridge can hold unanswered
+  Streaming s(false);
+  ASSERT_TRUE(s.bench.while_simulating([&] {
+    return wait_until([&] { return s.bench.daemon().status()["device"]["bridge"].is_object(); },
+                      20s);
+  }));
+  const auto ask_all = [&] {
+    std::vector<std::future<magcal::testing::HttpResult>> clients;
+    for (int i = 0; i < kClients; ++i)
+      clients.push_back(
+          std::async(std::launch::async, [&] { return s.bench.daemon().get("/device"); }));
+    std::vector<magcal::testing::HttpResult> out;
+    for (auto& client : clients) out.push_back(client.get());
+    return out;
+  };
+  s.bench.set_deaf(true);
+  const auto lost = s.bench.while_simulating(ask_all, 600'000'000);
+  for (const auto& reply : lost) {
+    EXPECT_EQ(reply.status, 504) << reply.body;
+    EXPECT_EQ(reply.json()["error"]["code"], "BRIDGE_TIMEOUT");
+  }
+  s.bench.set_deaf(false);
+  const auto answered = s.bench.while_simulating(ask_all, 600'000'000);
+  for (const auto& reply : answered) EXPECT_EQ(reply.status, 200) << reply.body;
+  s.expect_clean_stream();
 }
 
 TEST(Commands, Qmc5883lSelfTestThroughMagcaldIs501) {

@@ -6,11 +6,13 @@
 
 #include <gtest/gtest.h>
 #include <poll.h>
+#include <sys/ioctl.h>
 #include <unistd.h>
 
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <deque>
 #include <functional>
 #include <future>
 #include <memory>
@@ -82,10 +84,17 @@ class Bench {
         collect_uart_bytes();
         if (each_ms) each_ms(rig_.now_us());
       }
-      if (!outgoing_.empty()) pty_.write(outgoing_);
-      written_ += outgoing_.size();
-      outgoing_.clear();
+      if (!holding_output_) release_output();
     }
+  }
+
+  // Holds what the AVR sends back from magcald (its acks reach it later, all at once), or hands
+  // it on now.
+  void hold_output(bool hold) { holding_output_ = hold; }
+  void release_output() {
+    if (!outgoing_.empty()) pty_.write(outgoing_);
+    written_ += outgoing_.size();
+    outgoing_.clear();
   }
 
   // Writes a command on the host's side of the pty, as magcald would; it reaches the AVR's UART
@@ -140,6 +149,18 @@ class Bench {
   }
   const std::vector<protocol::Ack>& acks() const { return acks_; }
 
+  // Bytes the host side wrote that reached the AVR's UART so far.
+  std::uint64_t host_bytes_delivered() const { return host_delivered_; }
+  // Bytes the host side wrote that have not reached the AVR's UART yet.
+  std::size_t host_bytes_waiting() const {
+    int in_pty = 0;
+    if (::ioctl(pty_.master_fd(), FIONREAD, &in_pty) != 0) in_pty = 0;
+    return host_pending_.size() + static_cast<std::size_t>(in_pty);
+  }
+  // A deaf bridge (as an Arduino in its bootloader after the port opens): what the host writes
+  // is read from the pty and dropped.
+  void set_deaf(bool deaf) { deaf_ = deaf; }
+
   // Data frames (readings) the AVR sent in [from_us, to_us) of simulated time, to the step.
   std::uint64_t frames_between(std::uint64_t from_us, std::uint64_t to_us) const {
     std::uint64_t at_from = 0, at_to = 0;
@@ -180,18 +201,33 @@ class Bench {
   const std::vector<std::uint8_t>& capture() const { return capture_; }
 
  private:
-  // The pty -> UART direction: what the host side wrote reaches the AVR's receiver.
+  // The pty -> UART direction: what the host side wrote reaches the AVR's receiver at the line
+  // rate, as through a USB-serial chip, which buffers and never drops. Faster, simavr's own
+  // 64-byte FIFO would overflow: a loss of the rig, not of the firmware.
   void forward_host_bytes() {
     struct pollfd ready {};
     ready.fd = pty_.master_fd();
     ready.events = POLLIN;
-    if (::poll(&ready, 1, 0) != 1 || (ready.revents & POLLIN) == 0) return;
-    std::vector<std::uint8_t> bytes(48);
-    const ssize_t n = ::read(pty_.master_fd(), bytes.data(), bytes.size());
-    if (n <= 0) return;
-    bytes.resize(static_cast<std::size_t>(n));
-    host_bytes_at_us_ = rig_.now_us();
-    rig_.send_uart(bytes);
+    if (::poll(&ready, 1, 0) == 1 && (ready.revents & POLLIN) != 0) {
+      std::uint8_t bytes[256];
+      const ssize_t n = ::read(pty_.master_fd(), bytes, sizeof bytes);
+      if (n > 0 && !deaf_) host_pending_.insert(host_pending_.end(), bytes, bytes + n);
+    }
+    const std::uint64_t now = rig_.now_us();
+    if (host_pending_.empty()) {
+      host_line_free_at_us_ = std::max(host_line_free_at_us_, now);
+      return;
+    }
+    std::vector<std::uint8_t> chunk;
+    while (!host_pending_.empty() && host_line_free_at_us_ <= now && chunk.size() < 48) {
+      chunk.push_back(host_pending_.front());
+      host_pending_.pop_front();
+      host_line_free_at_us_ += kUartByteUs;
+    }
+    if (chunk.empty()) return;
+    host_bytes_at_us_ = now;
+    host_delivered_ += chunk.size();
+    rig_.send_uart(chunk);
   }
 
   void collect_uart_bytes() {
@@ -213,6 +249,9 @@ class Bench {
     return protocol::make_decoder(options);
   }
 
+  // One UART byte at 115200 baud as simavr sends it (11 bit times: 95.5 us), rounded up.
+  static constexpr std::uint64_t kUartByteUs = 96;
+
   PtyPair pty_;
   AvrRig rig_;
   std::unique_ptr<DaemonProcess> daemon_;
@@ -223,6 +262,11 @@ class Bench {
   std::vector<protocol::Ack> acks_;
   std::vector<std::uint64_t> ack_seen_at_us_;  // per ack, when its last byte had left
   std::uint64_t host_bytes_at_us_ = 0;         // when host bytes last entered the UART
+  std::deque<std::uint8_t> host_pending_;      // read from the pty, not yet in the UART
+  std::uint64_t host_line_free_at_us_ = 0;     // when the next host byte may enter the UART
+  std::uint64_t host_delivered_ = 0;
+  bool deaf_ = false;
+  bool holding_output_ = false;
   std::uint64_t round_trip_us_ = 0;
   // Far from magcald's own (it identifies at every connect, from 1), so acks never mix up.
   std::uint16_t next_sequence_ = 0x4000;
