@@ -25,23 +25,29 @@ fi
 if [[ "${MAGCAL_WITH_ARM64:-0}" == 1 ]]; then
   packages+=(g++-aarch64-linux-gnu qemu-user-static)
 fi
+# Every apt-get goes through here: sudo when not root (apt's lock and dpkg need root).
+SUDO=""
+[[ $(id -u) -ne 0 ]] && SUDO=sudo
+apt_install() {
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "$@" >/dev/null
+}
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
 if ((${#missing[@]})); then
   echo "install-deps: installing ${missing[*]}" >&2
-  SUDO=""; [[ $(id -u) -ne 0 ]] && SUDO=sudo
   $SUDO apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+  apt_install "${missing[@]}"
 fi
 # systemd-nspawn for tests/systemd, at exactly the host's systemd version: the newer candidate
 # would pull a systemd upgrade onto the host along with it.
 if ! dpkg-query -W -f='${Status}' systemd-container 2>/dev/null | grep -q "install ok installed"; then
   host_systemd=$(dpkg-query -W -f='${Version}' systemd)
-  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
-    "systemd-container=$host_systemd" >/dev/null
+  echo "install-deps: installing systemd-container=$host_systemd" >&2
+  apt_install "systemd-container=$host_systemd"
 fi
 if [[ "${MAGCAL_WITH_BROWSER:-0}" == 1 ]] && ! command -v npm >/dev/null; then
-  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends npm >/dev/null
+  echo "install-deps: installing npm" >&2
+  apt_install npm
 fi
