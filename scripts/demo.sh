@@ -3,11 +3,20 @@
 # simulated sensor (a bridge behind a pseudo-tty, so the real serial path runs), runs a session
 # while the simulated device is turned, stops, fits, and prints the result.
 #   MAGCAL_DEMO_SECONDS  how long to collect (default 20)
-#   MAGCAL_DEMO_PORT     HTTP port (default 8750)
+#   MAGCAL_DEMO_PORT     HTTP port (default: a free one, which magcald picks and logs)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds=${MAGCAL_DEMO_SECONDS:-20}
-port=${MAGCAL_DEMO_PORT:-8750}
+# Unasked, port 0: the kernel picks a free port as magcald binds it, so the demo never meets the
+# packaged service (8750) or anyone else's daemon, and no check-then-bind race is left.
+port=${MAGCAL_DEMO_PORT:-0}
+# An asked port someone already listens on: say so before installing or building anything (bash's
+# /dev/tcp connects and closes, it sends no request to that listener).
+if [[ $port != 0 ]] && (exec 3<>"/dev/tcp/127.0.0.1/$port") 2>/dev/null; then
+  echo "demo: port $port on 127.0.0.1 is already taken by another program; the demo needs its" \
+    "own daemon: set MAGCAL_DEMO_PORT to a free port, or leave it unset to get one" >&2
+  exit 1
+fi
 scripts/install-deps.sh
 echo "== building (first time: a few minutes)" >&2
 mkdir -p build
@@ -24,9 +33,31 @@ build/demo/daemon/magcald --device sim:rate=160 --listen "127.0.0.1:$port" --sta
   2>"$state/magcald.log" &
 daemon=$!
 trap 'kill $daemon 2>/dev/null; wait $daemon 2>/dev/null; rm -rf "$state"' EXIT
-api=http://127.0.0.1:$port
-for _ in $(seq 100); do curl -sf "$api/health" >/dev/null && break; sleep 0.1; done
-curl -sf "$api/health" >/dev/null || { cat "$state/magcald.log" >&2; exit 1; }
+# Up means: our daemon still runs, it said where it listens, and the daemon answering there serves
+# our state dir (another one could hold the port, or take it after ours failed to bind).
+ours='import json, sys
+sys.exit(json.load(sys.stdin)["storage"]["state_dir"] != sys.argv[1])'
+api=""
+for _ in $(seq 100); do
+  if ! kill -0 "$daemon" 2>/dev/null; then
+    echo "demo: magcald exited before serving (its log follows)" >&2
+    cat "$state/magcald.log" >&2
+    exit 1
+  fi
+  if [[ -z $api ]]; then
+    bound=$(grep -o 'listening on http://127\.0\.0\.1:[0-9]*' "$state/magcald.log" | head -n 1 || true)
+    [[ -n $bound ]] && api=${bound#listening on }
+  fi
+  if [[ -n $api ]] && curl -sf "$api/status" | python3 -c "$ours" "$state" 2>/dev/null; then
+    break
+  fi
+  sleep 0.1
+done
+if [[ -z $api ]] || ! curl -sf "$api/status" | python3 -c "$ours" "$state" 2>/dev/null; then
+  echo "demo: no answer from our own magcald (state dir $state) on ${api:-its port}" >&2
+  cat "$state/magcald.log" >&2
+  exit 1
+fi
 
 echo "== magcald is up on $api (simulated HMC5883L at 160 Hz); starting a session" >&2
 curl -sf -X POST "$api/start" -d '{"label": "demo"}' >/dev/null
