@@ -87,7 +87,8 @@ void print_decode_help() {
       "\n\n"
       "Decodes a bridge capture (FILE, or - for stdin) and prints one sample per line, 'x y z'\n"
       "in device axes; the decoder's counters go to stderr as JSON at the end, with the unit of\n"
-      "the output (\"units\"). Values in uT, gauss or mG are printed to 0.00001 gauss (0.001 uT,\n"
+      "the output (\"units\") and truncated_bytes, the bytes of a frame or line the end of the\n"
+      "input cut off. Values in uT, gauss or mG are printed to 0.00001 gauss (0.001 uT,\n"
       "0.01 mG), below any supported chip's resolution. A tty whose other side hung up (EIO, a\n"
       "closed pseudo-tty) ends the input as end of file does. Exit status: 0 samples decoded,\n"
       "1 none decoded, 2 usage or input error (also a --units the stream cannot be converted\n"
@@ -211,7 +212,8 @@ void print_counters(const protocol::Decoder& decoder, protocol::Units units) {
   for (const auto& field : protocol::kCounterFields)
     line += std::string(", \"") + field.name +
             "\": " + std::to_string(decoder.counters().*field.member);
-  line += "}\n";
+  // Not a decoder counter (the daemon's stream has no end): what the input's end cut off.
+  line += ", \"truncated_bytes\": " + std::to_string(decoder.held_bytes()) + "}\n";
   std::fputs(line.c_str(), stderr);
 }
 

@@ -6,6 +6,7 @@
 // then motioncal (a fixed "Raw:" prefix), then ascii (the loosest). Text decoders reject any line
 // holding a non-text byte, and every binary frame holds two (the sync 0xA5 0x5A), so a binary
 // stream cannot be taken for text.
+#include <algorithm>
 #include <array>
 
 #include "decoders.hpp"
@@ -54,6 +55,13 @@ class AutoDecoder final : public Decoder {
 
   const DecoderCounters& counters() const override {
     return chosen_ != nullptr ? chosen_->counters() : merged_;
+  }
+  // Undecided: the most any candidate holds (binary's cut frame, or a text line).
+  std::size_t held_bytes() const override {
+    if (chosen_ != nullptr) return chosen_->held_bytes();
+    std::size_t held = 0;
+    for (const auto& candidate : candidates_) held = std::max(held, candidate->held_bytes());
+    return held;
   }
   Format format() const override {
     return chosen_ != nullptr ? chosen_->format() : Format::automatic;

@@ -82,6 +82,7 @@ class BinaryDecoder final : public Decoder {
   }
 
   const DecoderCounters& counters() const override { return counters_; }
+  std::size_t held_bytes() const override { return held_size_; }
   Format format() const override { return Format::binary; }
 
  private:

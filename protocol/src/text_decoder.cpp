@@ -243,6 +243,8 @@ class TextDecoder : public Decoder {
   }
 
   const DecoderCounters& counters() const final { return counters_; }
+  // An overlong line's bytes are already counted in bytes_discarded.
+  std::size_t held_bytes() const final { return state_ == LineState::in_line ? line_size_ : 0; }
 
  protected:
   virtual LineResult parse_line(std::string_view line, double xyz[3]) const = 0;

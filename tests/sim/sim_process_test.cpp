@@ -124,6 +124,41 @@ TEST_F(SimProcess, FaultyBinaryStreamDecodesOnlyIntactFrames) {
   }
 }
 
+// A capture cut mid-frame: the frames before the cut decode, and the cut frame's bytes are
+// reported as truncated_bytes, not lost from every count.
+TEST_F(SimProcess, DecodeCountsTheFrameTheEndOfACaptureCutOff) {
+  ASSERT_EQ(
+      run({kSim, "--rate", "0", "--count", "11", "--seed", "3", "--output", path("capture.bin")}),
+      0);
+  const std::string whole = read_text(path("capture.bin"));
+  ASSERT_EQ(whole.size(), 11u * MAGCAL_FRAME_SIZE);
+  {
+    std::ofstream cut(path("cut.bin"), std::ios::binary);
+    cut << whole.substr(0, 10 * MAGCAL_FRAME_SIZE + 8);  // 8 bytes of the 11th frame
+  }
+  for (const char* format : {"binary", "auto"}) {
+    SCOPED_TRACE(format);
+    SpawnOptions io;
+    io.stdout_path = path("decoded.txt");
+    io.stderr_path = path("counters.json");
+    ASSERT_EQ(run({kMagcal, "decode", "--format", format, path("cut.bin")}, io), 0);
+    const std::string counters = read_text(path("counters.json"));
+    EXPECT_NE(counters.find("\"frames_ok\": 10,"), std::string::npos) << counters;
+    EXPECT_NE(counters.find("\"truncated_bytes\": 8}"), std::string::npos) << counters;
+  }
+  // An unterminated last text line is held the same way.
+  {
+    std::ofstream text(path("lines.txt"));
+    text << "1 2 3\n4 5";
+  }
+  SpawnOptions io;
+  io.stdout_path = path("decoded.txt");
+  io.stderr_path = path("counters.json");
+  ASSERT_EQ(run({kMagcal, "decode", "--format", "ascii", path("lines.txt")}, io), 0);
+  const std::string counters = read_text(path("counters.json"));
+  EXPECT_NE(counters.find("\"truncated_bytes\": 3}"), std::string::npos) << counters;
+}
+
 // ascii lines come out as sent; MotionCal's integers of 0.1 uT come out in uT, each the double
 // nearest a tenth of what was sent, as the counters' "units" say.
 TEST_F(SimProcess, TextStreamsDecodeExactly) {

@@ -142,6 +142,9 @@ class Decoder {
   // Feeds a chunk of bytes; appends every complete sample to `out`. Never throws for bad bytes.
   virtual void feed(const std::uint8_t* data, std::size_t size, std::vector<Sample>& out) = 0;
   virtual const DecoderCounters& counters() const = 0;
+  // Bytes held of a frame or line not yet complete. At the end of an input they are a cut
+  // frame or an unterminated line, counted by no counter (`magcal decode`: truncated_bytes).
+  virtual std::size_t held_bytes() const = 0;
   // The format being decoded (for `automatic`, the detected one once known).
   virtual Format format() const = 0;
 };
