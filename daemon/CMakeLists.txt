@@ -80,11 +80,27 @@ set(_magcal_install_code [[
   endif()
   message(STATUS "Installing: ${_dir}/magcald@.service")
   file(WRITE "${_dir}/magcald@.service" "${_template}")
-  file(INSTALL "@MAGCAL_CONF_SOURCE@" DESTINATION "${_magcal_etc}/magcal")  # adds DESTDIR itself
+  # The config is the administrator's once installed: an edited one is kept, and this version
+  # goes beside it as magcald.conf.new to compare with (as dpkg's .dpkg-dist).
+  set(_conf "$ENV{DESTDIR}${_magcal_etc}/magcal/magcald.conf")
+  if(NOT EXISTS "${_conf}")
+    file(INSTALL "@MAGCAL_CONF_SOURCE@" DESTINATION "${_magcal_etc}/magcal")  # adds DESTDIR
+  else()
+    file(SHA256 "${_conf}" _installed)
+    file(SHA256 "@MAGCAL_CONF_SOURCE@" _shipped)
+    if(_installed STREQUAL _shipped)
+      message(STATUS "Up-to-date: ${_conf}")
+    else()
+      message(STATUS "Keeping: ${_conf} (edited; this version is ${_conf}.new)")
+      file(INSTALL "@MAGCAL_CONF_SOURCE@" DESTINATION "${_magcal_etc}/magcal"
+           RENAME magcald.conf.new)
+    endif()
+  endif()
 ]])
 string(CONFIGURE "${_magcal_install_code}" _magcal_install_code @ONLY)
 install(CODE "${_magcal_install_code}")
 install(FILES "${PROJECT_SOURCE_DIR}/systemd/99-magcal.rules" DESTINATION lib/udev/rules.d)
-# The unit's Documentation= names it there.
+# The unit's Documentation= names both there, and --help names magcald.md (daemon/README.md).
 install(FILES "${PROJECT_SOURCE_DIR}/README.md" DESTINATION ${CMAKE_INSTALL_DOCDIR})
+install(FILES README.md DESTINATION ${CMAKE_INSTALL_DOCDIR} RENAME magcald.md)
 install(FILES "${PROJECT_SOURCE_DIR}/systemd/magcal-serial.conf" DESTINATION lib/modules-load.d)

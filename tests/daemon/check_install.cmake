@@ -1,13 +1,17 @@
 # `cmake --install` of daemon/ into a scratch DESTDIR with prefix /usr: the binary, the unit
 # (naming the installed binary and config), the udev rule and the example config land where
-# systemd, udev and the unit expect them.
+# systemd, udev and the unit expect them; a second install keeps an edited config.
 file(REMOVE_RECURSE "${OUT}")
-execute_process(COMMAND ${CMAKE_COMMAND} -E env DESTDIR=${OUT}
-                        ${CMAKE_COMMAND} -DCMAKE_INSTALL_PREFIX=/usr -P ${BUILD}/daemon/cmake_install.cmake
-                RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "install failed (${rc}):\n${out}${err}")
-endif()
+function(install_daemon)
+  execute_process(COMMAND ${CMAKE_COMMAND} -E env DESTDIR=${OUT}
+                          ${CMAKE_COMMAND} -DCMAKE_INSTALL_PREFIX=/usr -P ${BUILD}/daemon/cmake_install.cmake
+                  RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
+  if(NOT rc EQUAL 0)
+    message(FATAL_ERROR "install failed (${rc}):\n${out}${err}")
+  endif()
+  set(out "${out}" PARENT_SCOPE)
+endfunction()
+install_daemon()
 foreach(f usr/bin/magcald usr/lib/systemd/system/magcald.service
           usr/lib/systemd/system/magcald@.service usr/lib/modules-load.d/magcal-serial.conf
           usr/lib/udev/rules.d/99-magcal.rules etc/magcal/magcald.conf
@@ -31,4 +35,33 @@ foreach(doc IN LISTS docs)
     message(FATAL_ERROR "the unit's Documentation= names ${doc}, which is not installed")
   endif()
 endforeach()
+
+# The config: installed as shipped when absent, kept when edited, with the shipped one beside it.
+set(conf "${OUT}/etc/magcal/magcald.conf")
+file(READ "${SOURCE}/systemd/magcald.conf" shipped)
+file(READ "${conf}" installed)
+if(NOT installed STREQUAL shipped OR EXISTS "${conf}.new")
+  message(FATAL_ERROR "a first install did not install the config as shipped, alone")
+endif()
+install_daemon()
+if(EXISTS "${conf}.new" OR NOT out MATCHES "Up-to-date: [^\n]*/etc/magcal/magcald.conf")
+  message(FATAL_ERROR "an install over the unedited config did not leave it as it was:\n${out}")
+endif()
+string(REPLACE "device = /dev/magcal-bridge" "device = /dev/ttyACM0" edited "${shipped}")
+file(WRITE "${conf}" "${edited}")
+install_daemon()
+file(READ "${conf}" after)
+if(NOT after STREQUAL edited)
+  message(FATAL_ERROR "an install overwrote the edited /etc/magcal/magcald.conf")
+endif()
+if(NOT EXISTS "${conf}.new")
+  message(FATAL_ERROR "an install over an edited config did not put the shipped one beside it")
+endif()
+file(READ "${conf}.new" beside)
+if(NOT beside STREQUAL shipped)
+  message(FATAL_ERROR "magcald.conf.new is not the shipped config")
+endif()
+if(NOT out MATCHES "Keeping: [^\n]*/etc/magcal/magcald.conf \\(edited; this version is [^\n]*magcald.conf.new\\)")
+  message(FATAL_ERROR "the install output does not say the edited config was kept:\n${out}")
+endif()
 file(REMOVE_RECURSE "${OUT}")
