@@ -384,7 +384,8 @@ std::string usage_text() {
   return std::string(usage_line()) +
          "\n\n"
          "Reads a 3-axis magnetometer through a USB-serial bridge, keeps calibration sessions and\n"
-         "serves them over HTTP (see README.md, \"Running magcald\").\n"
+         "serves them over HTTP. Documentation: magcald.md in the doc directory\n"
+         "(/usr/share/doc/magcal/magcald.md from the package; daemon/README.md in the source).\n"
          "\n"
          "options:\n" +
          cli::options_help(option_rows());
