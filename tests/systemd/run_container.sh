@@ -40,9 +40,25 @@ for f in ./usr/bin/magcald ./usr/bin/magcal ./usr/bin/magcal-sim ./usr/libexec/m
   ./lib/systemd/system/magcald.service \
   './lib/systemd/system/magcald@.service' ./usr/lib/udev/rules.d/99-magcal.rules \
   ./usr/lib/modules-load.d/magcal-serial.conf ./etc/magcal/magcald.conf \
-  ./usr/share/man/man1/magcald.1.gz; do
+  ./usr/share/man/man1/magcald.1.gz ./usr/share/doc/magcal/magcald.md; do
   grep -qxF "$f" <<<"$contents" || fail "the package lacks $f"
 done
+# Every file:// document the packaged unit names is in the package, as named (not only .gz).
+unit=$(dpkg-deb --fsys-tarfile "$deb" | tar -xOf - ./lib/systemd/system/magcald.service)
+docs=$(grep -o 'file://[^ ]*' <<<"$unit" | sed 's|^file://|.|') || fail "the unit names no file:// document"
+for f in $docs; do
+  grep -qxF "$f" <<<"$contents" || fail "the unit's Documentation= names ${f#.}, not in the package"
+done
+# The postinst loads the serial drivers and triggers udev before debhelper's part starts magcald
+# (DeviceAllow= is resolved when it starts).
+postinst=$(dpkg-deb -I "$deb" postinst)
+line_of() { grep -n -m1 -F -- "$1" <<<"$postinst" | cut -d: -f1; }
+modules_at=$(line_of "systemd-modules-load /usr/lib/modules-load.d/magcal-serial.conf")
+trigger_at=$(line_of "udevadm trigger --subsystem-match=tty --action=add")
+start_at=$(line_of "deb-systemd-invoke \$_dh_action 'magcald.service'")
+[[ -n $modules_at && -n $trigger_at && -n $start_at ]] ||
+  fail "postinst: modules ${modules_at:-missing}, udev trigger ${trigger_at:-missing}, start ${start_at:-missing}"
+((modules_at < start_at && trigger_at < start_at)) || fail "postinst starts magcald before loading the drivers"
 [[ $(dpkg-deb -f "$deb" Depends) == *libstdc++6* ]] || fail "no shlibs dependency on libstdc++6"
 
 # ---------------------------------------------------------------- 2. the root
@@ -308,6 +324,23 @@ ct systemctl start magcald
 wait_for 15 "session gone after restart" \
   gives "$session" json "http://127.0.0.1:$port/sessions/$session" 'j["id"]'
 
+step "upgrade: the package installed again over itself"
+# The postinst's driver loading and udev trigger run where they cannot act (no CAP_SYS_MODULE,
+# no udevd) without failing it, and its restart ends a collecting session as any restart does.
+upgrade_session=$(api -X POST -H 'Content-Type: application/json' -d '{"label":"upgrade"}' \
+  "http://127.0.0.1:$port/start" | python3 -c 'import json, sys; print(json.load(sys.stdin)["id"])')
+[[ $(json "http://127.0.0.1:$port/sessions/$upgrade_session" 'j["state"]') == collecting ]] ||
+  fail "the upgrade's session is not collecting"
+pid_before=$(prop magcald MainPID)
+ct dpkg --force-confold -i "/var/cache/$deb_name" >>"$work/apt.log" 2>&1 ||
+  { tail -n 30 "$work/apt.log" >&2; fail "dpkg -i over the installed package failed"; }
+[[ $(prop magcald MainPID) != "$pid_before" ]] || fail "the upgrade did not restart magcald"
+wait_for 20 "magcald not active after the upgrade" is_active magcald
+wait_for 15 "the session collecting across the upgrade was not stopped by the restart" \
+  gives "stopped daemon_restart" json "http://127.0.0.1:$port/sessions/$upgrade_session" \
+  'j["state"] + " " + j["stop_reason"]'
+grep -qx "listen = 127.0.0.1:$port" "$root/etc/magcal/magcald.conf" || fail "the upgrade replaced the edited config"
+
 step "template unit, two instances"
 plug_bridge bridge-a /dev/magcal-a
 plug_bridge bridge-b /dev/magcal-b
@@ -332,6 +365,14 @@ boot
 wait_for 20 "magcald not active after the reboot" is_active magcald
 wait_for 15 "session gone after the reboot" \
   gives "$session" json "http://127.0.0.1:$port/sessions/$session" 'j["id"]'
+
+step "purge keeps the sessions"
+ct apt-get purge -y magcal >"$work/purge.log" 2>&1 || { cat "$work/purge.log" >&2; fail "purge failed"; }
+ct test ! -e /lib/systemd/system/magcald.service || fail "purge left the unit"
+ct test ! -e /etc/magcal/magcald.conf || fail "purge left the conffile"
+ct test -s "/var/lib/private/magcal/sessions/$session/session.json" || fail "purge removed the sessions"
+grep -q "kept the calibration sessions in /var/lib/private/magcal " "$work/purge.log" ||
+  fail "purge did not say where the sessions were kept: $(cat "$work/purge.log")"
 
 stop_container
 figure "stage_s" "$(( ($(date +%s%N) - began) / 1000000000 ))"
