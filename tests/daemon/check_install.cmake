@@ -3,8 +3,8 @@
 # systemd, udev and the unit expect them; a second install keeps an edited config.
 file(REMOVE_RECURSE "${OUT}")
 function(install_daemon)
-  execute_process(COMMAND ${CMAKE_COMMAND} -E env DESTDIR=${OUT}
-                          ${CMAKE_COMMAND} -DCMAKE_INSTALL_PREFIX=/usr -P ${BUILD}/daemon/cmake_install.cmake
+  execute_process(COMMAND ${CMAKE_COMMAND} -E env DESTDIR=${OUT} ${CMAKE_COMMAND}
+                          -DCMAKE_INSTALL_PREFIX=/usr -P ${BUILD}/daemon/cmake_install.cmake
                   RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
   if(NOT rc EQUAL 0)
     message(FATAL_ERROR "install failed (${rc}):\n${out}${err}")
@@ -61,7 +61,8 @@ file(READ "${conf}.new" beside)
 if(NOT beside STREQUAL shipped)
   message(FATAL_ERROR "magcald.conf.new is not the shipped config")
 endif()
-if(NOT out MATCHES "Keeping: [^\n]*/etc/magcal/magcald.conf \\(edited; this version is [^\n]*magcald.conf.new\\)")
+set(kept "Keeping: [^\n]*/etc/magcal/magcald.conf \\(edited; this version is [^\n]*\\.conf\\.new\\)")
+if(NOT out MATCHES "${kept}")
   message(FATAL_ERROR "the install output does not say the edited config was kept:\n${out}")
 endif()
 file(REMOVE_RECURSE "${OUT}")

@@ -21,7 +21,8 @@ mkdir -p "$work"
 work=$(cd "$work" && pwd)
 
 package_files() {
-  (cd "$src" && git ls-files --cached --others --exclude-standard -z -- . ':!tests' ':!scripts' ':!.ci' ':!*/*.md'
+  (cd "$src" &&
+    git ls-files --cached --others --exclude-standard -z -- . ':!tests' ':!scripts' ':!.ci' ':!*/*.md'
     git ls-files --cached --others --exclude-standard -z -- daemon/README.md)
 }
 # An arm64 package's Depends come from the sysroot: its package list is part of the hash.

@@ -45,7 +45,8 @@ for f in ./usr/bin/magcald ./usr/bin/magcal ./usr/bin/magcal-sim ./usr/libexec/m
 done
 # Every file:// document the packaged unit names is in the package, as named (not only .gz).
 unit=$(dpkg-deb --fsys-tarfile "$deb" | tar -xOf - ./lib/systemd/system/magcald.service)
-docs=$(grep -o 'file://[^ ]*' <<<"$unit" | sed 's|^file://|.|') || fail "the unit names no file:// document"
+docs=$(grep -o 'file://[^ ]*' <<<"$unit" | sed 's|^file://|.|') ||
+  fail "the unit names no file:// document"
 for f in $docs; do
   grep -qxF "$f" <<<"$contents" || fail "the unit's Documentation= names ${f#.}, not in the package"
 done
@@ -57,8 +58,10 @@ modules_at=$(line_of "systemd-modules-load /usr/lib/modules-load.d/magcal-serial
 trigger_at=$(line_of "udevadm trigger --subsystem-match=tty --action=add")
 start_at=$(line_of "deb-systemd-invoke \$_dh_action 'magcald.service'")
 [[ -n $modules_at && -n $trigger_at && -n $start_at ]] ||
-  fail "postinst: modules ${modules_at:-missing}, udev trigger ${trigger_at:-missing}, start ${start_at:-missing}"
-((modules_at < start_at && trigger_at < start_at)) || fail "postinst starts magcald before loading the drivers"
+  fail "postinst: modules ${modules_at:-missing}, udev trigger ${trigger_at:-missing}," \
+    "start ${start_at:-missing}"
+((modules_at < start_at && trigger_at < start_at)) ||
+  fail "postinst starts magcald before loading the drivers"
 [[ $(dpkg-deb -f "$deb" Depends) == *libstdc++6* ]] || fail "no shlibs dependency on libstdc++6"
 
 # ---------------------------------------------------------------- 2. the root
@@ -339,7 +342,8 @@ wait_for 20 "magcald not active after the upgrade" is_active magcald
 wait_for 15 "the session collecting across the upgrade was not stopped by the restart" \
   gives "stopped daemon_restart" json "http://127.0.0.1:$port/sessions/$upgrade_session" \
   'j["state"] + " " + j["stop_reason"]'
-grep -qx "listen = 127.0.0.1:$port" "$root/etc/magcal/magcald.conf" || fail "the upgrade replaced the edited config"
+grep -qx "listen = 127.0.0.1:$port" "$root/etc/magcal/magcald.conf" ||
+  fail "the upgrade replaced the edited config"
 
 step "template unit, two instances"
 plug_bridge bridge-a /dev/magcal-a
@@ -367,10 +371,12 @@ wait_for 15 "session gone after the reboot" \
   gives "$session" json "http://127.0.0.1:$port/sessions/$session" 'j["id"]'
 
 step "purge keeps the sessions"
-ct apt-get purge -y magcal >"$work/purge.log" 2>&1 || { cat "$work/purge.log" >&2; fail "purge failed"; }
+ct apt-get purge -y magcal >"$work/purge.log" 2>&1 ||
+  { cat "$work/purge.log" >&2; fail "purge failed"; }
 ct test ! -e /lib/systemd/system/magcald.service || fail "purge left the unit"
 ct test ! -e /etc/magcal/magcald.conf || fail "purge left the conffile"
-ct test -s "/var/lib/private/magcal/sessions/$session/session.json" || fail "purge removed the sessions"
+ct test -s "/var/lib/private/magcal/sessions/$session/session.json" ||
+  fail "purge removed the sessions"
 grep -q "kept the calibration sessions in /var/lib/private/magcal " "$work/purge.log" ||
   fail "purge did not say where the sessions were kept: $(cat "$work/purge.log")"
 
