@@ -234,20 +234,21 @@ void apply(Options& options, const std::string& key, const std::string& value,
   }
 }
 
-// A config line without its comment: '#' starts one outside quotes ("a#1" keeps its '#').
+// A config line's `key = value` without its comment. '#' starts a comment, except inside a
+// value written in quotes (`device = "/dev/by-id/x#1"`): only a quote that opens the value
+// opens one, so an apostrophe inside a plain value (`state-dir = /srv/bob's  # dir`) is text.
 std::string without_comment(const std::string& line) {
-  char quote = 0;
-  for (std::size_t i = 0; i < line.size(); ++i) {
-    const char c = line[i];
-    if (quote != 0) {
-      if (c == quote) quote = 0;
-    } else if (c == '"' || c == '\'') {
-      quote = c;
-    } else if (c == '#') {
-      return line.substr(0, i);
+  std::size_t from = 0;
+  const auto equals = line.find('=');
+  if (equals != std::string::npos) {
+    const auto value = line.find_first_not_of(" \t", equals + 1);
+    if (value != std::string::npos && (line[value] == '"' || line[value] == '\'')) {
+      const auto closing = line.find(line[value], value + 1);
+      from = closing == std::string::npos ? line.size() : closing + 1;
     }
   }
-  return line;
+  const auto hash = line.find('#', from);
+  return hash == std::string::npos ? line : line.substr(0, hash);
 }
 
 // A value as written, or the text between the quotes around it: people quote values as other

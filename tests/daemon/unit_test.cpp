@@ -113,6 +113,12 @@ TEST(Options, ConfigFileValuesMayBeQuoted) {
   EXPECT_EQ(o.device, "/dev/serial/by-id/usb-FTDI x#1");
   EXPECT_EQ(o.units, magcal::Unit::gauss);
   EXPECT_EQ(o.chip, magcal::protocol::Chip::qmc5883l);
+  // A quote inside a plain value is text, and its '#' still starts a comment.
+  write_text(file, "state-dir = /srv/bob's   # the bench's dir\n");
+  EXPECT_EQ(parse_options({"--config", file.string()}).state_dir, "/srv/bob's");
+  // Text after a quoted value's closing quote is part of no value: an error, not a new value.
+  write_text(file, "device = \"sim\" extra\n");
+  EXPECT_THROW(parse_options({"--config", file.string()}), OptionsError);
   // A quote that does not close is named, not read as part of a device's path.
   write_text(file, "baud = 9600\ndevice = \"sim\n");
   try {
