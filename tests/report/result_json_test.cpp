@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include "magcal/report/report.hpp"
+#include "magcal/report/start_request.hpp"
 
 namespace magcal::report {
 namespace {
@@ -170,6 +171,24 @@ TEST(Units, ParseAndSpell) {
        {Units::counts, Units::microtesla, Units::gauss, Units::milligauss, Units::unknown}) {
     EXPECT_EQ(parse_units(to_string(u)), u);
   }
+}
+
+// A label is sent as a JSON string: well-formed UTF-8 only, with the examples of RFC 3629
+// (section 7) and the forms its section 3 forbids.
+TEST(StartRequest, ALabelIsWellFormedUtf8OfAtMost200Bytes) {
+  EXPECT_TRUE(valid_label(""));
+  EXPECT_TRUE(valid_label("rig 3, bench \xE2\x84\xA2"));             // U+2122
+  EXPECT_TRUE(valid_label("\xED\x95\x9C\xEA\xB5\xAD\xEC\x96\xB4"));  // RFC 3629's Korean
+  EXPECT_TRUE(valid_label("\xF0\xA3\x8E\xB4"));                      // U+233B4, four bytes
+  EXPECT_TRUE(valid_label(std::string(200, 'x')));
+  EXPECT_FALSE(valid_label(std::string(201, 'x')));
+  EXPECT_FALSE(valid_label("unit\xff"));          // never in UTF-8
+  EXPECT_FALSE(valid_label("\xC0\xAF"));          // overlong '/'
+  EXPECT_FALSE(valid_label("\xE0\x80\xAF"));      // overlong '/', three bytes
+  EXPECT_FALSE(valid_label("\xED\xA0\x80"));      // a surrogate, U+D800
+  EXPECT_FALSE(valid_label("\xF4\x90\x80\x80"));  // past U+10FFFF
+  EXPECT_FALSE(valid_label("ab\xE2\x84"));        // cut short at the end
+  EXPECT_FALSE(valid_label("\xE2\x28\xA1"));      // a continuation byte missing
 }
 
 }  // namespace
