@@ -31,7 +31,7 @@ pkg_check_modules(MAGCAL_TOOLS_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 add_executable(magcal-client client_main.cpp run_command.cpp verify_daemon_command.cpp
   daemon_client.cpp accept_option.cpp verify_options.cpp)
 target_link_libraries(magcal-client PRIVATE magcal_cli magcal_version magcal_input)
-target_link_libraries(magcal-client PRIVATE magcal_report magcal_warnings
+target_link_libraries(magcal-client PRIVATE magcal_report magcal_web_json magcal_warnings
   PkgConfig::MAGCAL_TOOLS_HTTPLIB Threads::Threads)
 # magcal runs it: building magcal builds it too.
 add_dependencies(magcal magcal-client)

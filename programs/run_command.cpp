@@ -36,6 +36,7 @@
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/start_request.hpp"
+#include "magcal/web/json_text.hpp"
 
 namespace magcal::programs {
 namespace {
@@ -154,7 +155,10 @@ const std::vector<cli::Option<RunOptions>>& run_options() {
         {{"fit-body", "JSON", "",
           "body of POST /fit, e.g. '{\"acceptance\": {\"coverage_min\": 0.9}}'"},
          [](O& o, V v) {
-           o.fit_body = json::parse(v, nullptr, false);
+           // Read as the daemon reads a body, so a key given twice is refused here too.
+           web::ParsedJson parsed = web::parse_json_text(v);
+           if (!parsed.error.empty()) throw std::invalid_argument(parsed.error);
+           o.fit_body = std::move(parsed.value);
            if (!o.fit_body.is_object()) throw std::invalid_argument("is not a JSON object");
            // The daemon's own check of the limits, here rather than after a whole rotation.
            if (o.fit_body.contains("acceptance") && !o.fit_body["acceptance"].is_null()) {

@@ -29,6 +29,11 @@ add_custom_command(
   COMMENT "Embedding web/static/ into magcal_web"
   VERBATIM)
 
+# How the API reads a JSON body, without the server: the clients check theirs the same way.
+add_library(magcal_web_json STATIC src/json_text.cpp)
+target_include_directories(magcal_web_json PUBLIC include)
+target_link_libraries(magcal_web_json PUBLIC nlohmann_json::nlohmann_json PRIVATE magcal_warnings)
+
 add_library(magcal_web
   src/http_server.cpp
   src/connection_server.cpp
@@ -37,4 +42,4 @@ add_library(magcal_web
 target_include_directories(magcal_web PUBLIC include PRIVATE src)
 target_link_libraries(magcal_web
   PUBLIC nlohmann_json::nlohmann_json
-  PRIVATE PkgConfig::HTTPLIB Threads::Threads magcal_warnings)
+  PRIVATE magcal_web_json PkgConfig::HTTPLIB Threads::Threads magcal_warnings)

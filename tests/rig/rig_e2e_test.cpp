@@ -1211,6 +1211,8 @@ TEST_F(Rig, MagcalRunRefusesOptionsItWouldIgnoreOrTheDaemonRefuseBeforeAnySessio
       {{"--fit-body", R"({"acceptance": {"coverage_min": 2}})"},
        "has a bad limit: acceptance coverage_min: 2 is not a number from 0 to 1"},
       {{"--timeout", "0"}, "--timeout '0' must be a number in (0, 604800]"},
+      {{"--fit-body", R"({"model":"full","model":"offset"})"},
+       "gives the key 'model' twice in one object"},
   };
   for (const auto& [options, said] : cases) {
     std::vector<std::string> extra = options;

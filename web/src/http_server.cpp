@@ -15,7 +15,6 @@
 #include <memory>
 #include <mutex>
 #include <optional>
-#include <set>
 #include <span>
 #include <stdexcept>
 #include <string>
@@ -26,6 +25,7 @@
 #include <httplib.h>
 
 #include "connection_server.hpp"
+#include "magcal/web/json_text.hpp"
 #include "magcal/web/prometheus.hpp"
 #include "magcal/web/routes.hpp"
 #include "magcal/web/service.hpp"
@@ -153,39 +153,6 @@ BodyCheck check_body(const Request& req, std::size_t max_body_bytes) {
   }
   check.length = length;
   return check;
-}
-
-// A request body as JSON, or the reason it is not one. A key given twice in one object is
-// refused: which of its values was meant cannot be known (the config file and --accept refuse
-// a repeated key too), and nlohmann keeps the last without a word.
-struct ParsedBody {
-  nlohmann::json value;  // discarded when `error` says why
-  std::string error;
-};
-
-ParsedBody parse_body(const std::string& text) {
-  using Event = nlohmann::json::parse_event_t;
-  std::vector<std::set<std::string>> open_objects;  // the keys seen in each enclosing object
-  std::string repeated;
-  const auto watch = [&](int, Event event, nlohmann::json& parsed) {
-    if (event == Event::object_start) {
-      open_objects.emplace_back();
-    } else if (event == Event::object_end && !open_objects.empty()) {
-      open_objects.pop_back();
-    } else if (event == Event::key && repeated.empty() && !open_objects.empty() &&
-               !open_objects.back().insert(parsed.get<std::string>()).second) {
-      repeated = parsed.get<std::string>();
-    }
-    return true;
-  };
-  ParsedBody body{nlohmann::json::parse(text, watch, false), {}};
-  if (body.value.is_discarded()) {
-    body.error = "request body is not valid JSON";
-  } else if (!repeated.empty()) {
-    body.value = nlohmann::json(nlohmann::json::value_t::discarded);
-    body.error = "request body gives the key '" + repeated + "' twice in one object";
-  }
-  return body;
 }
 
 // Nesting depth of a JSON text, strings skipped (nlohmann's values are freed recursively).
@@ -801,9 +768,9 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
       set_error(res, 400, "BAD_JSON", "request body nests too deeply");
       return HandlerResponse::Handled;
     }
-    ParsedBody parsed = parse_body(text);
+    ParsedJson parsed = parse_json_text(text);
     if (!parsed.error.empty()) {
-      set_error(res, 400, "BAD_JSON", parsed.error);
+      set_error(res, 400, "BAD_JSON", "request body " + parsed.error);
       return HandlerResponse::Handled;
     }
     body = std::move(parsed.value);
