@@ -63,8 +63,8 @@ constexpr const char* kFitAbout =
     "line in 100 (a serial glitch: --skip-bad skips it), else two sensors, an error), and gzip\n"
     "files (FILE ending in .gz).\n"
     "Samples in counts (or with no --units) with an axis at the chip's overflow marker (HMC5883L\n"
-    "-4096, QMC5883L -32768 or 32767; the chip of the \"# chip:\" line, else the HMC5883L, as\n"
-    "magcal decode's --chip) are not fitted, counted in samples.overflow.\n";
+    "-4096, QMC5883L -32768 or 32767; the chip of --chip or the \"# chip:\" line, else the\n"
+    "HMC5883L, as magcal decode's --chip) are not fitted, counted in samples.overflow.\n";
 
 struct FitCommandOptions {
   fit::FitOptions fit;
@@ -72,8 +72,9 @@ struct FitCommandOptions {
   report::ExportFormat format = report::ExportFormat::json;
   report::ExportOptions export_options;
   std::optional<report::AcceptanceLimits> accept;
-  std::string input;        // path, or "-" for stdin
-  std::string prior;        // path of an earlier result JSON, empty for none
+  std::string input;                   // path, or "-" for stdin
+  std::string prior;                   // path of an earlier result JSON, empty for none
+  std::optional<protocol::Chip> chip;  // --chip: as the file's "# chip: C (configured)" line
   bool low_memory = false;  // read the file again for each pass of the fit instead of holding it
   bool help = false;
 };
@@ -132,6 +133,14 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
            } catch (const std::invalid_argument& error) {
              throw cli::UsageError(error.what());
            }
+         }},
+        {{"chip", "C", "the file's \"# chip:\" line, else hmc5883l",
+          "the chip the samples came from, hmc5883l or qmc5883l, as a \"# chip: C\" line names it "
+          "(its overflow markers; the exports' driver): for samples piped from magcal decode "
+          "--chip C"},
+         [](O& o, V v) {
+           o.chip = protocol::parse_chip(v);
+           if (!o.chip) throw std::invalid_argument("is not hmc5883l or qmc5883l");
          }},
         {{"skip-bad", "", "",
           "skip malformed lines (counted in samples.skipped_lines) instead of failing"},
@@ -257,10 +266,10 @@ std::optional<report::Driver> export_chip(const FitCommandOptions& options,
 }
 
 // The chip whose overflow markers (protocol::is_overflow_count) the samples may hold, and why
-// that chip: the one the file names ("# chip:"), else the HMC5883L, as magcal decode takes a
-// text line's chip (--driver cannot name it: it is an export's option, and the autopilot exports
-// refuse counts). None for samples in a field unit (a marker is a count, and magcal decode
-// checks none in --input-units uT either) or a chip named but not known here.
+// that chip: the one the file names ("# chip:", or --chip), else the HMC5883L, as magcal decode
+// takes a text line's chip (--driver does not name it: it is an export's option, and the
+// autopilot exports refuse counts). None for samples in a field unit (a marker is a count, and
+// magcal decode checks none in --input-units uT either) or a chip named but not known here.
 std::optional<std::pair<protocol::Chip, std::string>> overflow_chip(const input::SampleFile& file,
                                                                     report::Units units) {
   if (units != report::Units::counts && units != report::Units::unknown) return std::nullopt;
@@ -271,7 +280,7 @@ std::optional<std::pair<protocol::Chip, std::string>> overflow_chip(const input:
   }
   return std::pair{protocol::Chip::hmc5883l,
                    std::string("the file names no chip: taken as magcal decode takes it; "
-                               "a \"# chip: qmc5883l\" line before the data names a QMC5883L")};
+                               "--chip qmc5883l names a QMC5883L")};
 }
 
 int run(int argc, char** argv) {
@@ -311,6 +320,14 @@ int run(int argc, char** argv) {
     throw InputError(name + ": no samples" + why);
   }
 
+  if (options.chip) {
+    // As a "# chip: C (configured)" line would: the operator's word, checked against the file's.
+    const std::string named(protocol::to_string(*options.chip));
+    if (!file.chip.empty() && file.chip != named)
+      throw InputError(name + ": the file names the chip " + file.chip + ", --chip " + named);
+    file.chip = named;
+    file.chip_source = ChipSource::configured;
+  }
   for (const std::string& warning : file.warnings) {
     std::fprintf(stderr, "magcal fit: %s: warning: %s\n", name.c_str(), warning.c_str());
   }

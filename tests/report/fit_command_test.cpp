@@ -378,8 +378,9 @@ TEST_F(FitCommand, OverflowMarkersOfAnHmc5883lInCountsAreNotFittedButCounted) {
     // A QMC5883L's -4096 is a reading, and so is a field unit's: fitted.
     const fs::path qmc = write_file("qmc.txt", with_overflow_lines("# chip: qmc5883l\n", fmt));
     const fs::path plain = write_file("plain.txt", with_overflow_lines("", fmt));
-    for (const std::vector<std::string>& args :
-         {std::vector<std::string>{qmc.string()}, {"--units", "uT", plain.string()}}) {
+    for (const std::vector<std::string>& args : {std::vector<std::string>{qmc.string()},
+                                                 {"--chip", "qmc5883l", plain.string()},
+                                                 {"--units", "uT", plain.string()}}) {
       const RunResult kept = run(args);
       ASSERT_EQ(kept.exit_status, 0) << kept.err;
       const json result = json::parse(kept.out);
@@ -387,6 +388,11 @@ TEST_F(FitCommand, OverflowMarkersOfAnHmc5883lInCountsAreNotFittedButCounted) {
       EXPECT_EQ(result.at("samples").at("total"), 350);
       EXPECT_EQ(kept.err.find("overflow"), std::string::npos) << kept.err;
     }
+    // --chip is the operator's word for the chip: one the file contradicts is an error.
+    const RunResult contradicted = run({"--chip", "hmc5883l", qmc.string()});
+    EXPECT_EQ(contradicted.exit_status, 2);
+    EXPECT_NE(contradicted.err.find("names the chip qmc5883l, --chip hmc5883l"), std::string::npos)
+        << contradicted.err;
   }
 }
 
