@@ -1268,7 +1268,8 @@ TEST_F(Rig, AVerdictsLimitOnAVerificationIsRefusedNotPassedWithNoCheck) {
   // The config's verdicts judge the fit, not the verification: no verdicts check there.
   const auto configured = daemon->post("/verify", R"({"calibration": "latest"})");
   ASSERT_EQ(configured.status, 200) << configured.body;
-  for (const json& c : configured.json()["acceptance"]["checks"]) EXPECT_NE(c["name"], "verdicts");
+  const json verified = configured.json();  // named: a range-for over a temporary's member dangles
+  for (const json& c : verified["acceptance"]["checks"]) EXPECT_NE(c["name"], "verdicts");
 
   const fs::path empty = dir_.path() / "empty.conf";
   write_text(empty, "[acceptance]\n");
