@@ -17,13 +17,27 @@ target_include_directories(magcal_file_samples PUBLIC ${CMAKE_CURRENT_SOURCE_DIR
 target_link_libraries(magcal_file_samples PUBLIC magcal_input magcal_fit magcal_cli
   PRIVATE magcal_warnings)
 
+# libstdc++ first in magcal's DT_NEEDED list. The dynamic loader looks a symbol up in the program,
+# then in each library in that order; libstdc++'s start-up binds ~1700 symbols of its own, and
+# with zlib ahead of it each lookup first went through zlib's hash table: 4 % of `magcal
+# --version`'s instructions. (magcald and magcal-client, whose cpp-httplib brings OpenSSL,
+# measured 1 % more instructions so, and keep the driver's order.) The sanitizers' runtimes
+# must come first themselves, so those builds keep it too.
+set(MAGCAL_CXX_RUNTIME_FIRST "")
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND NOT MAGCAL_SANITIZE AND NOT MAGCAL_TSAN)
+  set(MAGCAL_CXX_RUNTIME_FIRST stdc++)
+endif()
 add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp verify_command.cpp
   verify_options.cpp
   accept_option.cpp client_exec.cpp)
-target_link_libraries(magcal PRIVATE magcal_report magcal_input magcal_fit magcal_protocol
-  magcal_file_samples magcal_warnings)
+target_link_libraries(magcal PRIVATE ${MAGCAL_CXX_RUNTIME_FIRST} magcal_report magcal_input
+  magcal_fit magcal_protocol magcal_file_samples magcal_warnings)
 target_link_libraries(magcal PRIVATE magcal_cli)
 target_link_libraries(magcal PRIVATE magcal_version)
+# What tests/rig's Tools.MagcalNeedsTheCxxRuntimeFirst holds the link to (empty: no order kept).
+if(MAGCAL_CXX_RUNTIME_FIRST)
+  set_target_properties(magcal PROPERTIES MAGCAL_FIRST_NEEDED libstdc++)
+endif()
 target_compile_definitions(magcal PRIVATE MAGCAL_CLIENT_FROM_BINDIR="${MAGCAL_CLIENT_FROM_BINDIR}")
 
 find_package(PkgConfig REQUIRED)
