@@ -29,7 +29,7 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND NOT MAGCAL_SANITIZE AND NOT MAGCAL_T
 endif()
 add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp verify_command.cpp
   verify_options.cpp
-  accept_option.cpp client_exec.cpp)
+  accept_option.cpp client_exec.cpp stdin_stream.cpp)
 target_link_libraries(magcal PRIVATE ${MAGCAL_CXX_RUNTIME_FIRST} magcal_report magcal_input
   magcal_fit magcal_protocol magcal_file_samples magcal_warnings)
 target_link_libraries(magcal PRIVATE magcal_cli)

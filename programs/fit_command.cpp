@@ -9,7 +9,6 @@
 #include <cstdio>
 #include <cstring>
 #include <exception>
-#include <iostream>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -28,6 +27,7 @@
 #include "magcal/protocol/decoder.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
+#include "stdin_stream.hpp"
 #include "units_option.hpp"
 
 namespace magcal::programs {
@@ -228,7 +228,7 @@ report::StoredPrior read_prior(const std::string& path) {
 }
 
 input::SampleFile read_input(const FitCommandOptions& options) {
-  if (options.input == "-") return input::read_sample_file(std::cin, options.file);
+  if (options.input == "-") return input::read_sample_file(stdin_stream(), options.file);
   return input::read_sample_path(options.input, options.file);
 }
 
@@ -401,7 +401,6 @@ int run(int argc, char** argv) {
 }  // namespace
 
 int run_fit_command(int argc, char** argv) {
-  std::ios::sync_with_stdio(false);  // stdin input: iostream need not share C stdio's buffer
   // Anything else thrown is a bug (e.g. report::NonFiniteValueError): say so rather than print
   // a doubtful result.
   return run_reporting_errors("magcal fit", kFitUsageLine,

@@ -10,7 +10,6 @@
 #include <cstring>
 #include <exception>
 #include <fstream>
-#include <iostream>
 #include <optional>
 #include <string>
 #include <vector>
@@ -24,6 +23,7 @@
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
+#include "stdin_stream.hpp"
 #include "units_option.hpp"
 #include "verify_options.hpp"
 
@@ -110,7 +110,7 @@ int run(int argc, char** argv) {
   input::SampleFile file;
   try {
     if (options.input == "-") {
-      file = input::read_sample_file(std::cin, options.file);
+      file = input::read_sample_file(stdin_stream(), options.file);
     } else {
       std::ifstream in(options.input);
       if (!in) throw InputError("cannot open '" + options.input + "': " + std::strerror(errno));

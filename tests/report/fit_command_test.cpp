@@ -2,6 +2,7 @@
 // stdout and stderr.
 #include <fcntl.h>
 #include <sys/resource.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -17,6 +18,7 @@
 #include <random>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -615,6 +617,60 @@ TEST_F(FitCommand, StdinGivesTheSameResultAsTheFile) {
   const RunResult from_stdin = run({"-"}, kBazhin);
   ASSERT_EQ(from_stdin.exit_status, 0) << from_stdin.err;
   EXPECT_EQ(from_stdin.out, from_file.out);
+}
+
+// Through a pipe, read(2) returns what the writer has written so far: the reader's buffer fills
+// over many reads. fit and verify read stdin the same way and give the file's results.
+TEST_F(FitCommand, StdinThroughAPipeInSmallWritesGivesTheFilesResults) {
+  const std::string text = slurp(kBazhin);
+  const RunResult fit_file = run({kBazhin});
+  ASSERT_EQ(fit_file.exit_status, 0) << fit_file.err;
+  const fs::path result = write_file("result.json", fit_file.out);
+  const RunResult verify_file = run_tool("verify", {"--calibration", result.string(), kBazhin});
+  ASSERT_EQ(verify_file.exit_status, 0) << verify_file.err;
+
+  const fs::path fifo = dir_ / "stdin.fifo";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0) << std::strerror(errno);
+  // Opening a FIFO to write waits for its reader (the tool's shell), so the writes overlap the
+  // tool's reads; 97 bytes at a time end mid-line.
+  const auto write_in_pieces = [&] {
+    const int fd = ::open(fifo.c_str(), O_WRONLY | O_CLOEXEC);
+    if (fd < 0) return;
+    for (std::size_t at = 0; at < text.size(); at += 97) {
+      const std::size_t piece = std::min<std::size_t>(97, text.size() - at);
+      if (::write(fd, text.data() + at, piece) != static_cast<ssize_t>(piece)) break;
+    }
+    ::close(fd);
+  };
+  {
+    std::thread writer(write_in_pieces);
+    const RunResult fit_pipe = run({"-"}, fifo);
+    writer.join();
+    EXPECT_EQ(fit_pipe.exit_status, 0) << fit_pipe.err;
+    EXPECT_EQ(fit_pipe.out, fit_file.out);
+  }
+  {
+    std::thread writer(write_in_pieces);
+    const RunResult verify_pipe = run_tool("verify", {"--calibration", result.string(), "-"}, fifo);
+    writer.join();
+    EXPECT_EQ(verify_pipe.exit_status, 0) << verify_pipe.err;
+    EXPECT_EQ(verify_pipe.out, verify_file.out);
+  }
+}
+
+// A directory as stdin opens but cannot be read (EISDIR): an input error, not an empty input
+// (verify once took the failed read for the end of the samples and refused too few of them).
+TEST_F(FitCommand, AStdinThatCannotBeReadIsAReadErrorForFitAndVerify) {
+  const RunResult fit_file = run({kBazhin});
+  ASSERT_EQ(fit_file.exit_status, 0) << fit_file.err;
+  const fs::path result = write_file("result.json", fit_file.out);
+  const RunResult fit = run({"-"}, dir_);
+  EXPECT_EQ(fit.exit_status, 2) << fit.err;
+  EXPECT_EQ(fit.err, "magcal fit: stdin: read error\n");
+  const RunResult verify = run_tool("verify", {"--calibration", result.string(), "-"}, dir_);
+  EXPECT_EQ(verify.exit_status, 2) << verify.err;
+  EXPECT_EQ(verify.err, "magcal verify: stdin: read error\n");
+  EXPECT_EQ(verify.out, "");
 }
 
 TEST_F(FitCommand, SameInputSameOutput) {

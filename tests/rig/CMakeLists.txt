@@ -34,6 +34,9 @@ gtest_discover_tests(rig_fleet_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 
 add_test(NAME Tools.MagcalFitLoadsNoHttpLibrary
   COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:magcal>
           -P ${CMAKE_CURRENT_SOURCE_DIR}/check_needed_libraries.cmake)
+add_test(NAME Tools.MagcalConstructsNoStandardStreams
+  COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:magcal>
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/check_no_iostream_init.cmake)
 add_test(NAME Tools.MagcalNeedsTheCxxRuntimeFirst
   COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:magcal>
           -DFIRST=$<TARGET_PROPERTY:magcal,MAGCAL_FIRST_NEEDED>
