@@ -28,7 +28,7 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND NOT MAGCAL_SANITIZE AND NOT MAGCAL_T
   set(MAGCAL_CXX_RUNTIME_FIRST stdc++)
 endif()
 add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp verify_command.cpp
-  verify_options.cpp
+  verify_options.cpp sample_chip.cpp
   accept_option.cpp client_exec.cpp stdin_stream.cpp)
 target_link_libraries(magcal PRIVATE ${MAGCAL_CXX_RUNTIME_FIRST} magcal_report magcal_input
   magcal_fit magcal_protocol magcal_file_samples magcal_warnings)
@@ -44,7 +44,8 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(MAGCAL_TOOLS_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 add_executable(magcal-client client_main.cpp run_command.cpp verify_daemon_command.cpp
   daemon_client.cpp accept_option.cpp verify_options.cpp)
-target_link_libraries(magcal-client PRIVATE magcal_cli magcal_version magcal_input)
+# magcal_protocol: the --chip row of `magcal verify` (sample_chip.hpp), refused with --daemon.
+target_link_libraries(magcal-client PRIVATE magcal_cli magcal_version magcal_input magcal_protocol)
 target_link_libraries(magcal-client PRIVATE magcal_report magcal_web_json magcal_warnings
   PkgConfig::MAGCAL_TOOLS_HTTPLIB Threads::Threads)
 # magcal runs it: building magcal builds it too.

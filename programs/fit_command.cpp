@@ -27,6 +27,7 @@
 #include "magcal/protocol/decoder.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
+#include "sample_chip.hpp"
 #include "stdin_stream.hpp"
 #include "units_option.hpp"
 
@@ -64,7 +65,8 @@ constexpr const char* kFitAbout =
     "files (FILE ending in .gz).\n"
     "Samples in counts (or with no --units) with an axis at the chip's overflow marker (HMC5883L\n"
     "-4096, QMC5883L -32768 or 32767; the chip of --chip or the \"# chip:\" line, else the\n"
-    "HMC5883L, as magcal decode's --chip) are not fitted, counted in samples.overflow.\n";
+    "HMC5883L, as magcal decode's --chip) are left out, counted in samples.overflow, as by\n"
+    "magcal verify.\n";
 
 struct FitCommandOptions {
   fit::FitOptions fit;
@@ -94,6 +96,10 @@ report::Units& units_of(FitCommandOptions& options) {
 
 report::ExportOptions& export_of(FitCommandOptions& options) {
   return options.export_options;
+}
+
+std::optional<protocol::Chip>& chip_of(FitCommandOptions& options) {
+  return options.chip;
 }
 
 // Every option of `magcal fit`: the parser and --help both come from this table.
@@ -134,14 +140,7 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
              throw cli::UsageError(error.what());
            }
          }},
-        {{"chip", "C", "the file's \"# chip:\" line, else hmc5883l",
-          "the chip the samples came from, hmc5883l or qmc5883l, as a \"# chip: C\" line names it "
-          "(its overflow markers; the exports' driver): for samples piped from magcal decode "
-          "--chip C"},
-         [](O& o, V v) {
-           o.chip = protocol::parse_chip(v);
-           if (!o.chip) throw std::invalid_argument("is not hmc5883l or qmc5883l");
-         }},
+        chip_option_row<O, chip_of>("its overflow markers; the exports' driver"),
         {{"skip-bad", "", "",
           "skip malformed lines (counted in samples.skipped_lines) instead of failing"},
          [](O& o, V) { o.file.skip_bad = true; }},
@@ -265,24 +264,6 @@ std::optional<report::Driver> export_chip(const FitCommandOptions& options,
   return chip;
 }
 
-// The chip whose overflow markers (protocol::is_overflow_count) the samples may hold, and why
-// that chip: the one the file names ("# chip:", or --chip), else the HMC5883L, as magcal decode
-// takes a text line's chip (--driver does not name it: it is an export's option, and the
-// autopilot exports refuse counts). None for samples in a field unit (a marker is a count, and
-// magcal decode checks none in --input-units uT either) or a chip named but not known here.
-std::optional<std::pair<protocol::Chip, std::string>> overflow_chip(const input::SampleFile& file,
-                                                                    report::Units units) {
-  if (units != report::Units::counts && units != report::Units::unknown) return std::nullopt;
-  if (!file.chip.empty()) {
-    const std::optional<protocol::Chip> chip = protocol::parse_chip(file.chip);
-    if (!chip) return std::nullopt;
-    return std::pair{*chip, std::string("the chip the file names")};
-  }
-  return std::pair{protocol::Chip::hmc5883l,
-                   std::string("the file names no chip: taken as magcal decode takes it; "
-                               "--chip qmc5883l names a QMC5883L")};
-}
-
 int run(int argc, char** argv) {
   const FitCommandOptions options = parse_arguments(argc, argv);
   if (options.help) {
@@ -320,14 +301,7 @@ int run(int argc, char** argv) {
     throw InputError(name + ": no samples" + why);
   }
 
-  if (options.chip) {
-    // As a "# chip: C (configured)" line would: the operator's word, checked against the file's.
-    const std::string named(protocol::to_string(*options.chip));
-    if (!file.chip.empty() && file.chip != named)
-      throw InputError(name + ": the file names the chip " + file.chip + ", --chip " + named);
-    file.chip = named;
-    file.chip_source = ChipSource::configured;
-  }
+  apply_chip_option(file, options.chip, name);
   for (const std::string& warning : file.warnings) {
     std::fprintf(stderr, "magcal fit: %s: warning: %s\n", name.c_str(), warning.c_str());
   }
@@ -342,25 +316,8 @@ int run(int argc, char** argv) {
       throw InputError("--prior " + options.prior + " is in " + report::to_string(prior->units) +
                        ", the samples in " + report::to_string(fit_options.units));
   }
-  std::size_t overflow = 0;
-  if (const auto chip = overflow_chip(file, fit_options.units)) {
-    const auto in_overflow = [c = chip->first](const Eigen::Vector3d& sample) {
-      return protocol::is_overflow_count(c, sample.x()) ||
-             protocol::is_overflow_count(c, sample.y()) ||
-             protocol::is_overflow_count(c, sample.z());
-    };
-    if (file_samples) {
-      overflow = file_samples->drop(in_overflow);
-    } else {
-      overflow = std::erase_if(file.samples, in_overflow);
-      file.sample_count -= overflow;
-    }
-    if (overflow > 0)
-      std::fprintf(stderr,
-                   "magcal fit: %s: warning: %zu samples with an axis at the %s's overflow "
-                   "marker are not fitted, counted in samples.overflow (%s)\n",
-                   name.c_str(), overflow, protocol::to_string(chip->first), chip->second.c_str());
-  }
+  const std::size_t overflow = drop_overflow_samples("magcal fit", name, file, fit_options.units,
+                                                     file_samples ? &*file_samples : nullptr);
   fit::FitOutcome outcome;
   if (prior) {
     outcome = fit::fit_with_prior(file.samples, prior->prior, fit_options);

@@ -23,6 +23,7 @@
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
+#include "sample_chip.hpp"
 #include "stdin_stream.hpp"
 #include "units_option.hpp"
 #include "verify_options.hpp"
@@ -119,8 +120,11 @@ int run(int argc, char** argv) {
   } catch (const input::SampleFileError& error) {
     throw InputError(name + ": " + error.what());
   }
-  to_calibration_units(file.samples, sample_units(options.units, file, name), calibration.units,
-                       name, options.calibration);
+  apply_chip_option(file, options.chip, name);
+  const report::Units units = sample_units(options.units, file, name);
+  // Before the conversion: a marker is a count, and only samples in counts hold one.
+  const std::size_t overflow = drop_overflow_samples("magcal verify", name, file, units);
+  to_calibration_units(file.samples, units, calibration.units, name, options.calibration);
   const fit::VerificationOutcome outcome =
       fit::verify_calibration(file.samples, calibration.K, calibration.b, calibration.target_field);
   if (!outcome.ok()) {
@@ -130,7 +134,7 @@ int run(int argc, char** argv) {
                  outcome.refusal->code.c_str(), outcome.refusal->message.c_str());
     return 1;
   }
-  nlohmann::json result = report::verification_to_json(*outcome.result, stored);
+  nlohmann::json result = report::verification_to_json(*outcome.result, stored, overflow);
   result["calibration_source"] = {{"file", options.calibration}};
   const bool passed =
       !options.accept || report_acceptance(result, *options.accept, "magcal verify");

@@ -4,6 +4,7 @@
 #include <stdexcept>
 
 #include "accept_option.hpp"
+#include "sample_chip.hpp"
 #include "units_option.hpp"
 
 namespace magcal::programs {
@@ -19,13 +20,17 @@ report::Units& units_of(VerifyOptions& options) {
   return options.units;
 }
 
+std::optional<protocol::Chip>& chip_of(VerifyOptions& options) {
+  return options.chip;
+}
+
 }  // namespace
 
 const std::vector<VerifyOption>& verify_options() {
   using O = VerifyOptions;
   using V = const std::string&;
   constexpr bool reads_file = true;
-  // The rows up to --skip-bad, the --units pair shared with `magcal fit`, then the rest.
+  // The rows up to --chip, the --units pair shared with `magcal fit`, then the rest.
   static const std::vector<VerifyOption> table = [] {
     std::vector<VerifyOption> rows = {
         {{{"calibration", "F", "", "the result JSON holding the calibration (required)"},
@@ -48,6 +53,8 @@ const std::vector<VerifyOption>& verify_options() {
          reads_file},
         {{{"skip-bad", "", "", "skip malformed lines instead of failing"},
           [](O& o, V) { o.file.skip_bad = true; }},
+         reads_file},
+        {chip_option_row<O, chip_of>("its overflow markers, left out as by `magcal fit`"),
          reads_file},
         {{{"daemon", "URL", "",
            "ask magcald (e.g. http://127.0.0.1:8750) instead of reading a FILE"},

@@ -9,6 +9,7 @@
 
 #include "magcal/cli/option_table.hpp"
 #include "magcal/input/sample_file.hpp"
+#include "magcal/protocol/decoder.hpp"
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
 
@@ -19,6 +20,7 @@ struct VerifyOptions {
   std::optional<report::AcceptanceLimits> accept;
   input::SampleFileOptions file;
   report::Units units = report::Units::unknown;  // of the samples in FILE, as given
+  std::optional<protocol::Chip> chip;  // --chip: as the file's "# chip: C (configured)" line
   std::string input;
   bool help = false;
 };

@@ -135,7 +135,7 @@ AppliedCalibration calibration_from_json(const json& result) {
   return out;
 }
 
-json verification_to_json(const fit::Verification& v, const json& result) {
+json verification_to_json(const fit::Verification& v, const json& result, std::size_t overflow) {
   std::string hit;
   hit.reserve(v.coverage.hit.size());
   for (bool region_hit : v.coverage.hit) hit.push_back(region_hit ? '1' : '0');
@@ -163,7 +163,7 @@ json verification_to_json(const fit::Verification& v, const json& result) {
         {"bands", fit::kCoverageBands},
         {"sectors", fit::kCoverageSectors},
         {"hit", hit}}},
-      {"samples", {{"total", v.samples}}},
+      {"samples", {{"total", v.samples}, {"overflow", overflow}}},
   };
   if (v.field_mismatch)
     out["field_mismatch"] = {

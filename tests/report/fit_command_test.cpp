@@ -398,6 +398,63 @@ TEST_F(FitCommand, OverflowMarkersOfAnHmc5883lInCountsAreNotFittedButCounted) {
   }
 }
 
+// magcal verify leaves the markers out as magcal fit does, by the same rule and with the same
+// warning: a file with them verifies as the file without them, and counts them. A QMC5883L's
+// -4096 (its file's line or --chip) and a field unit's are readings, verified.
+TEST_F(FitCommand, VerifyLeavesOutOverflowMarkersAsFitDoes) {
+  const RunResult fit = run({"--no-outlier-rejection", kBazhin});
+  ASSERT_EQ(fit.exit_status, 0) << fit.err;
+  const std::string calibration = write_file("result.json", fit.out).string();
+  for (const std::string fmt : {"%X %Y %Z", "X: %X  Y: %Y  Z: %Z  uT"}) {
+    SCOPED_TRACE(fmt);
+    const fs::path plain_capture = write_file("clean.txt", labelled_capture(fmt));
+    const RunResult clean =
+        run_tool("verify", {"--calibration", calibration, plain_capture.string()});
+    ASSERT_EQ(clean.exit_status, 0) << clean.err;
+    const json expected = json::parse(clean.out);
+    EXPECT_EQ(expected.at("samples").at("overflow"), 0);
+    for (const std::string first : {"", "# chip: hmc5883l\n"}) {
+      const fs::path path = write_file("overflow.txt", with_overflow_lines(first, fmt));
+      for (const std::vector<std::string>& options :
+           {std::vector<std::string>{}, {"--units", "counts"}, {"--chip", "hmc5883l"}}) {
+        std::vector<std::string> args = {"--calibration", calibration, path.string()};
+        args.insert(args.begin(), options.begin(), options.end());
+        const RunResult verified = run_tool("verify", args);
+        ASSERT_EQ(verified.exit_status, 0) << verified.err;
+        const json v = json::parse(verified.out);
+        EXPECT_EQ(v.at("verification"), expected.at("verification"));
+        EXPECT_EQ(v.at("residuals"), expected.at("residuals"));
+        EXPECT_EQ(v.at("samples").at("overflow"), 3);
+        EXPECT_EQ(v.at("samples").at("total"), 347);
+        EXPECT_NE(verified.err.find("magcal verify: " + path.string() +
+                                    ": warning: 3 samples with an axis at the hmc5883l's overflow"),
+                  std::string::npos)
+            << verified.err;
+      }
+    }
+    const fs::path qmc = write_file("qmc.txt", with_overflow_lines("# chip: qmc5883l\n", fmt));
+    const fs::path plain = write_file("plain.txt", with_overflow_lines("", fmt));
+    for (const std::vector<std::string>& args : {std::vector<std::string>{qmc.string()},
+                                                 {"--chip", "qmc5883l", plain.string()},
+                                                 {"--units", "uT", plain.string()}}) {
+      std::vector<std::string> all = {"--calibration", calibration};
+      all.insert(all.end(), args.begin(), args.end());
+      const RunResult kept = run_tool("verify", all);
+      ASSERT_EQ(kept.exit_status, 0) << kept.err;
+      const json v = json::parse(kept.out);
+      EXPECT_EQ(v.at("samples").at("overflow"), 0);
+      EXPECT_EQ(v.at("samples").at("total"), 350);
+      EXPECT_NE(v.at("verification"), expected.at("verification"));
+      EXPECT_EQ(kept.err.find("overflow"), std::string::npos) << kept.err;
+    }
+    const RunResult contradicted =
+        run_tool("verify", {"--calibration", calibration, "--chip", "hmc5883l", qmc.string()});
+    EXPECT_EQ(contradicted.exit_status, 2);
+    EXPECT_NE(contradicted.err.find("names the chip qmc5883l, --chip hmc5883l"), std::string::npos)
+        << contradicted.err;
+  }
+}
+
 // The acc_mag capture with its header's names written with blanks fits the magnetometer.
 TEST_F(FitCommand, AHeaderWithBlanksInItsNamesFitsTheMagnetometer) {
   std::string text = slurp(kCkExplorer);
