@@ -90,7 +90,10 @@ void print_decode_help() {
       "the output (\"units\") and truncated_bytes, the bytes of a frame or line the end of the\n"
       "input cut off. Values in uT, gauss or mG are printed to 0.00001 gauss (0.001 uT,\n"
       "0.01 mG), below any supported chip's resolution. A tty whose other side hung up (EIO, a\n"
-      "closed pseudo-tty) ends the input as end of file does. Exit status: 0 samples decoded,\n"
+      "closed pseudo-tty) ends the input as end of file does. Bad lines of a text stream are\n"
+      "explained on stderr before the counters: the first one's number and reason, and the\n"
+      "first with more than three numbers (a CSV of more columns: `magcal fit --columns`\n"
+      "reads it). Exit status: 0 samples decoded,\n"
       "1 none decoded, 2 usage or input error (also a --units the stream cannot be converted\n"
       "to).\n"
       "\n"
@@ -217,6 +220,23 @@ void print_counters(const protocol::Decoder& decoder, protocol::Units units) {
   std::fputs(line.c_str(), stderr);
 }
 
+// Why lines were bad, before the counters (which stay the last line of stderr): the first bad
+// line, and for lines of more numbers than x, y, z (a logger's ax,..,mz CSV) the command that
+// reads such a file.
+void explain_bad_lines(const protocol::Decoder& decoder, const std::string& name) {
+  const std::uint64_t count = decoder.counters().bad_lines;
+  const protocol::BadLines bad = decoder.bad_lines();
+  if (count == 0 || !bad.first) return;
+  std::string text = "magcal decode: " + name + ": " + std::to_string(count) +
+                     (count == 1 ? " bad line" : " bad lines") + ", the first is " +
+                     protocol::describe(*bad.first) + "\n";
+  if (bad.first_wide)
+    text += "magcal decode: " + name + ": " + protocol::describe(*bad.first_wide) +
+            ": `magcal fit --columns a,b,c` reads files of more columns than x, y, z (1-based "
+            "indices or a header's names, e.g. --columns 7,8,9 or mx,my,mz)\n";
+  std::fputs(text.c_str(), stderr);
+}
+
 int usage_error(const std::string& message) {
   cli::print_usage_error(stderr, "magcal decode", kDecodeUsageLine, message);
   return 2;
@@ -303,6 +323,7 @@ int run_decode_command(int argc, char** argv) {
   }
   if (fd != STDIN_FILENO) ::close(fd);
   out.flush();
+  explain_bad_lines(*decoder, path == "-" ? "stdin" : path);
   print_counters(*decoder, units ? units->units
                                  : protocol::output_units(options, protocol::Format::automatic));
   if (status != 0) return status;

@@ -66,6 +66,15 @@ class AutoDecoder final : public Decoder {
   Format format() const override {
     return chosen_ != nullptr ? chosen_->format() : Format::automatic;
   }
+  // Undecided: ascii's reasons, unless motioncal counted fewer bad lines. On a tie (a CSV, say)
+  // ascii's say more: how many numbers a line holds, not only that it is no MotionCal line.
+  BadLines bad_lines() const override {
+    if (chosen_ != nullptr) return chosen_->bad_lines();
+    const Decoder& motioncal = *candidates_[1];
+    const Decoder& ascii = *candidates_[2];
+    return motioncal.counters().bad_lines < ascii.counters().bad_lines ? motioncal.bad_lines()
+                                                                       : ascii.bad_lines();
+  }
 
  private:
   std::array<std::unique_ptr<Decoder>, 3> candidates_;  // in tie-break order

@@ -1,4 +1,7 @@
-// Names of formats, chips and units; make_decoder(). (The gain tables are in decoder.hpp.)
+// Names of formats, chips and units; make_decoder(); a bad line's reason in words. (The gain
+// tables are in decoder.hpp.)
+#include <cstdio>
+#include <string>
 
 #include "decoders.hpp"
 #include "magcal/enum_names.hpp"
@@ -83,6 +86,39 @@ std::optional<std::string> units_refusal(const DecoderOptions& options, Format d
 
 std::uint8_t chip_id(Chip chip) {
   return chip == Chip::qmc5883l ? MAGCAL_CHIP_QMC5883L : MAGCAL_CHIP_HMC5883L;
+}
+
+std::string describe(const BadLine& bad) {
+  std::string why;
+  switch (bad.reason) {
+    case BadLineReason::no_number:
+      why = "no number on it (a header or a message)";
+      break;
+    case BadLineReason::number_count:
+      why = std::to_string(bad.numbers) + " numbers, where a line holds 3 (x, y, z)";
+      break;
+    case BadLineReason::grammar:
+      why =
+          "3 numbers, not as protocol/FORMAT.md's ascii lines write them (labels x, y, z once "
+          "each or none, unit words only after them)";
+      break;
+    case BadLineReason::not_motioncal:
+      why = "not a MotionCal line (Raw: and nine integers, or Uni:, Cal1:, Cal2:)";
+      break;
+    case BadLineReason::non_text_byte: {
+      char hex[8];
+      std::snprintf(hex, sizeof hex, "0x%02x", bad.byte);
+      why = std::string("a byte ") + hex + " outside printable ASCII (noise, or a binary stream)";
+      break;
+    }
+    case BadLineReason::overlong:
+      why = "longer than " + std::to_string(kMaxLineBytes) + " bytes";
+      break;
+    case BadLineReason::not_finite:
+      why = "a value that is not finite in the output unit";
+      break;
+  }
+  return "line " + std::to_string(bad.line) + ": " + why;
 }
 
 }  // namespace magcal::protocol

@@ -92,6 +92,23 @@ bool is_separator(char c) {
          c == '[' || c == ']';
 }
 
+// The numbers on a line that does not parse, for its reason: words that start as a number
+// ("12", "-3.5e2", "300uT"), between separators, ':' and '='.
+std::size_t count_numbers(std::string_view line) {
+  std::size_t numbers = 0;
+  std::size_t i = 0;
+  while (i < line.size()) {
+    if (is_separator(line[i]) || line[i] == ':' || line[i] == '=') {
+      ++i;
+      continue;
+    }
+    double value = 0;
+    if (parse_number(line.substr(i), value) > 0) ++numbers;
+    while (i < line.size() && !is_separator(line[i]) && line[i] != ':' && line[i] != '=') ++i;
+  }
+  return numbers;
+}
+
 // One ascii line -> x, y, z. Grammar (tokens split by separators , ; | ( ) [ ] space tab):
 //   line  := [label (':'|'=')] item item item {word}
 //   item  := [axis (':'|'='|nothing)] number
@@ -219,6 +236,7 @@ class TextDecoder : public Decoder {
         counters_.bytes_discarded += piece;
       } else if (line_size_ + piece > kMaxLineBytes) {
         ++counters_.bad_lines;
+        note_bad(BadLine{line_ends_ + 1, BadLineReason::overlong, 0, 0});
         counters_.bytes_discarded += line_size_ + piece;
         line_size_ = 0;
         state_ = LineState::overlong;
@@ -234,8 +252,12 @@ class TextDecoder : public Decoder {
           line_size_ = 0;
         }
       }
+      if (piece > 0) after_cr_ = false;
       if (j < size) {  // consume the CR or LF
         state_ = LineState::line_start;
+        // The LF of a CRLF ends no line of its own: line numbers as an editor shows them.
+        if (!(data[j] == '\n' && after_cr_)) ++line_ends_;
+        after_cr_ = data[j] == '\r';
         ++j;
       }
       i = j;
@@ -243,11 +265,14 @@ class TextDecoder : public Decoder {
   }
 
   const DecoderCounters& counters() const final { return counters_; }
+  BadLines bad_lines() const final { return bad_; }
   // An overlong line's bytes are already counted in bytes_discarded.
   std::size_t held_bytes() const final { return state_ == LineState::in_line ? line_size_ : 0; }
 
  protected:
   virtual LineResult parse_line(std::string_view line, double xyz[3]) const = 0;
+  // Why a line parse_line calls bad is bad, with the numbers on it.
+  virtual BadLineReason bad_reason(std::size_t numbers) const = 0;
 
   const DecoderOptions options_;
   const double ascii_scale_;
@@ -265,15 +290,20 @@ class TextDecoder : public Decoder {
     if (size == 0) return;  // the LF of a CRLF, or a blank line: not worth a count
     for (std::size_t k = 0; k < size; ++k) {
       if (!is_text_byte(static_cast<unsigned char>(text[k]))) {
+        note_bad(BadLine{line_ends_ + 1, BadLineReason::non_text_byte, 0,
+                         static_cast<unsigned char>(text[k])});
         reject(size);
         return;
       }
     }
     double xyz[3] = {0, 0, 0};
     switch (parse_line(std::string_view(text, size), xyz)) {
-      case LineResult::bad:
+      case LineResult::bad: {
+        const std::size_t numbers = count_numbers(std::string_view(text, size));
+        note_bad(BadLine{line_ends_ + 1, bad_reason(numbers), numbers, 0});
         reject(size);
         return;
+      }
       case LineResult::ignored:
         ++counters_.lines_ignored;
         return;
@@ -292,6 +322,7 @@ class TextDecoder : public Decoder {
     // A finite number the conversion takes past the doubles ("1e308" gauss in mG) is no
     // reading: an inf sample would make every fit of the session refuse its input.
     if (!std::isfinite(sample.x) || !std::isfinite(sample.y) || !std::isfinite(sample.z)) {
+      note_bad(BadLine{line_ends_ + 1, BadLineReason::not_finite, 3, 0});
       reject(size);
       return;
     }
@@ -308,6 +339,13 @@ class TextDecoder : public Decoder {
     return false;
   }
 
+  // Keeps the first bad line, and the first with more numbers than x, y, z: only these two, so
+  // the counting costs nothing after them.
+  void note_bad(const BadLine& bad) {
+    if (!bad_.first) bad_.first = bad;
+    if (!bad_.first_wide && bad.numbers > 3) bad_.first_wide = bad;
+  }
+
   void reject(std::size_t size) {
     ++counters_.bad_lines;
     counters_.bytes_discarded += size;
@@ -317,6 +355,9 @@ class TextDecoder : public Decoder {
   LineState state_ = LineState::line_start;
   std::array<char, kMaxLineBytes> line_{};
   std::size_t line_size_ = 0;
+  std::uint64_t line_ends_ = 0;  // lines ended so far; the current line is line_ends_ + 1
+  bool after_cr_ = false;        // the last byte seen was a CR (its LF, next, ends no line)
+  BadLines bad_;
 };
 
 class AsciiDecoder final : public TextDecoder {
@@ -327,6 +368,10 @@ class AsciiDecoder final : public TextDecoder {
  private:
   LineResult parse_line(std::string_view line, double xyz[3]) const override {
     return parse_ascii_grammar(line, xyz) ? LineResult::sample : LineResult::bad;
+  }
+  BadLineReason bad_reason(std::size_t numbers) const override {
+    if (numbers == 0) return BadLineReason::no_number;
+    return numbers == 3 ? BadLineReason::grammar : BadLineReason::number_count;
   }
 };
 
@@ -364,6 +409,7 @@ class MotionCalDecoder final : public TextDecoder {
       xyz[k] = factor ? mag[k] / kMotionCalRawPerMicrotesla * *factor : mag[k];
     return LineResult::sample;
   }
+  BadLineReason bad_reason(std::size_t) const override { return BadLineReason::not_motioncal; }
 };
 
 }  // namespace

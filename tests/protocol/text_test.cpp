@@ -116,6 +116,38 @@ TEST(AsciiDecoder, LineEndsCrLfAndCrlfAreAllLines) {
   EXPECT_EQ(decode(text_options(Format::ascii), bytes_of("1,2,3\n4,5,6")).samples.size(), 1u);
 }
 
+// A bad line is kept by its number as an editor shows it (CRLF one line end), with its reason,
+// whatever the chunking and under auto as under ascii; so is the first with more than three
+// numbers, a CSV of more columns.
+TEST(AsciiDecoder, TheFirstBadLineAndTheFirstWideOneAreKeptWithTheirReasons) {
+  const Bytes stream =
+      bytes_of("ax,ay,az,gx,gy,gz,mx,my,mz\r\n1 2 3\r\n0.1,0,9.8,0,0,0,300,-20,5\r\n4 5\r\n");
+  for (const Format format : {Format::ascii, Format::automatic}) {
+    for (const std::size_t chunk : {std::size_t{0}, std::size_t{1}, std::size_t{7}}) {
+      SCOPED_TRACE(std::to_string(chunk));
+      auto decoder = make_decoder(text_options(format));
+      std::vector<Sample> samples;
+      for (std::size_t i = 0; i < stream.size(); i += chunk == 0 ? stream.size() : chunk)
+        decoder->feed(stream.data() + i,
+                      std::min(chunk == 0 ? stream.size() : chunk, stream.size() - i), samples);
+      const BadLines bad = decoder->bad_lines();
+      ASSERT_TRUE(bad.first);
+      EXPECT_EQ(describe(*bad.first), "line 1: no number on it (a header or a message)");
+      ASSERT_TRUE(bad.first_wide);
+      EXPECT_EQ(describe(*bad.first_wide), "line 3: 9 numbers, where a line holds 3 (x, y, z)");
+      EXPECT_EQ(decoder->counters().bad_lines, 3u);
+    }
+  }
+  const auto noisy = make_decoder(text_options(Format::ascii));
+  std::vector<Sample> samples;
+  const Bytes line = bytes_of("1 2 3\n1 \x01 2 3\n");
+  noisy->feed(line.data(), line.size(), samples);
+  ASSERT_TRUE(noisy->bad_lines().first);
+  EXPECT_EQ(describe(*noisy->bad_lines().first),
+            "line 2: a byte 0x01 outside printable ASCII (noise, or a binary stream)");
+  EXPECT_FALSE(noisy->bad_lines().first_wide);
+}
+
 TEST(AsciiDecoder, OverflowValueOfTheChipIsDropped) {
   const Decoded hmc = decode(text_options(Format::ascii), bytes_of("-4096,1,2\n1,2,3\n"));
   EXPECT_EQ(hmc.samples.size(), 1u);

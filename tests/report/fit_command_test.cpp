@@ -455,6 +455,36 @@ TEST_F(FitCommand, VerifyLeavesOutOverflowMarkersAsFitDoes) {
   }
 }
 
+// A logger's 9-column CSV (ax..gz, mx, my, mz) is no ascii stream: magcal decode names its first
+// bad line and why, and, its lines holding more than three numbers, the command that reads it;
+// the counters stay the last line of stderr. `magcal fit --columns` does read it.
+TEST_F(FitCommand, DecodeOfANineColumnCsvSaysWhyItsLinesAreBadAndWhatReadsThem) {
+  std::string csv = "ax,ay,az,gx,gy,gz,mx,my,mz\n";
+  for (int i = 0; i < 40; ++i) {
+    const double t = 0.3 * i;
+    csv += "0.01,-0.02,9.81,0.1,0.2,-0.1," + std::to_string(std::lround(300 * std::cos(t))) + "," +
+           std::to_string(std::lround(300 * std::sin(t))) + "," + std::to_string(i - 20) + "\n";
+  }
+  const fs::path path = write_file("imu9.csv", csv);
+  const RunResult decoded = run_tool("decode", {path.string()});
+  EXPECT_EQ(decoded.exit_status, 1);
+  EXPECT_NE(decoded.err.find("magcal decode: " + path.string() +
+                             ": 41 bad lines, the first is line 1: no number on it"),
+            std::string::npos)
+      << decoded.err;
+  EXPECT_NE(decoded.err.find(path.string() +
+                             ": line 2: 9 numbers, where a line holds 3 (x, y, z): `magcal fit "
+                             "--columns a,b,c` reads files of more columns"),
+            std::string::npos)
+      << decoded.err;
+  const std::string last = decoded.err.substr(decoded.err.rfind('\n', decoded.err.size() - 2) + 1);
+  EXPECT_EQ(json::parse(last).at("bad_lines"), 41) << decoded.err;
+  EXPECT_EQ(run({"--columns", "mx,my,mz", path.string()}).exit_status, 0);
+  // A stream without bad lines says nothing more than its counters.
+  const RunResult clean = run_tool("decode", {write_file("ok.txt", "1 2 3\n").string()});
+  EXPECT_EQ(clean.err.find("bad line"), std::string::npos) << clean.err;
+}
+
 // The acc_mag capture with its header's names written with blanks fits the magnetometer.
 TEST_F(FitCommand, AHeaderWithBlanksInItsNamesFitsTheMagnetometer) {
   std::string text = slurp(kCkExplorer);

@@ -136,6 +136,36 @@ const char* units_option(Format detected);
 // them: `magcal decode` and magcald refuse alike, from this one rule.
 std::optional<std::string> units_refusal(const DecoderOptions& options, Format detected);
 
+// Why a text decoder counted a line in bad_lines, for a person reading a file's bad lines
+// (`magcal decode`); describe() words it.
+enum class BadLineReason {
+  no_number,      // no number on it: a header or a message
+  number_count,   // not three numbers (BadLine::numbers says how many)
+  grammar,        // three numbers, not in FORMAT.md's grammar (labels, glued or trailing words)
+  not_motioncal,  // motioncal: no "Raw:" line of nine integers, nor another MotionCal record
+  non_text_byte,  // a byte outside printable ASCII and tab (UART noise, a binary stream)
+  overlong,       // longer than kMaxLineBytes
+  not_finite,     // a value that is not finite once converted to the output unit
+};
+
+// One bad line: fixed size, no text kept, so a decoder's memory stays bounded.
+struct BadLine {
+  std::uint64_t line = 0;  // 1-based; LF, CR and CRLF each end one line
+  BadLineReason reason = BadLineReason::grammar;
+  std::size_t numbers = 0;  // the numbers on it (for a non-text byte or an overlong line, 0)
+  unsigned char byte = 0;   // non_text_byte: the byte
+};
+
+// The first bad line of a stream, and the first holding more than three numbers (a CSV of more
+// columns than x, y, z), each when there is one.
+struct BadLines {
+  std::optional<BadLine> first;
+  std::optional<BadLine> first_wide;
+};
+
+// "line 2: 9 numbers, where a line holds 3 (x, y, z)" and the like.
+std::string describe(const BadLine& bad);
+
 class Decoder {
  public:
   virtual ~Decoder() = default;
@@ -147,6 +177,8 @@ class Decoder {
   virtual std::size_t held_bytes() const = 0;
   // The format being decoded (for `automatic`, the detected one once known).
   virtual Format format() const = 0;
+  // The bad lines to explain (text formats; binary frames have none).
+  virtual BadLines bad_lines() const { return {}; }
 };
 
 std::unique_ptr<Decoder> make_decoder(const DecoderOptions& options);
