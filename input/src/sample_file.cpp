@@ -18,6 +18,7 @@
 #include <vector>
 
 #include <fcntl.h>
+#include <linux/mman.h>  // MADV_COLLAPSE, which glibc 2.36 does not name
 #include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -578,19 +579,43 @@ bool may_be_labelled(std::string_view line) {
   return line.find_first_of("=()[]|") != std::string_view::npos;
 }
 
+// 2 MiB, the x86-64 and arm64 (4 KiB pages) transparent huge page.
+constexpr std::size_t kHugePageBytes = std::size_t{2} << 20;
+
 // Asks for transparent huge pages under a large buffer about to be filled front to back. On
-// this project's VM every first write to a 4 KiB page is a fault: perf of a 1e6-line `magcal
-// fit` put 12 % of it in the stores into the sample vector plus 13 % in the kernel, and with
-// 2 MiB pages (glibc.malloc.hugetlb=1 as a test) the process took 25-35 % less CPU. Advice only:
-// without THP, or where madvise refuses, nothing changes.
+// this project's VM every first touch of a fresh 4 KiB page costs 5-20 us even after it is
+// populated (the host backs the page): a 1e5-sample vector, 586 pages, took 8.5 ms of
+// task-clock to fill against 4.2 ms on two huge pages. So from 1 MiB on a buffer is worth
+// them. The range is widened to whole 4 KiB pages: when malloc mapped the buffer alone the page
+// before it is the mapping's first. malloc has already written its header there, and a 2 MiB
+// range holding one small page cannot fault in as a huge page, so that range is collapsed into
+// one (MADV_COLLAPSE, Linux 6.1: it copies the one page). Advice only: without THP, or where
+// madvise refuses, nothing changes.
 void advise_huge_pages(const void* data, std::size_t bytes) {
-  constexpr std::size_t kWorthIt = std::size_t{4} << 20;  // several huge pages at least
-  if (bytes < kWorthIt) return;
+  if (bytes < kHugePageBytes / 2) return;
   const auto page = static_cast<std::uintptr_t>(::sysconf(_SC_PAGESIZE));
   const auto first = reinterpret_cast<std::uintptr_t>(data);
-  const std::uintptr_t begin = (first + page - 1) / page * page;
-  const std::uintptr_t end = (first + bytes) / page * page;
-  if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+  const std::uintptr_t begin = first / page * page;
+  const std::uintptr_t end = (first + bytes + page - 1) / page * page;
+  if (::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE) != 0) return;
+#if defined(MADV_COLLAPSE)
+  // Only the first huge page's range holds a page yet; the others would fail (none there).
+  if (begin % kHugePageBytes == 0 && end - begin >= kHugePageBytes)
+    ::madvise(reinterpret_cast<void*>(begin), kHugePageBytes, MADV_COLLAPSE);
+#endif
+}
+
+// A capacity of at least `count` elements of `size` bytes whose allocation huge pages cover
+// whole: from 1 MiB on, rounded up so that malloc maps a multiple of 2 MiB (glibc maps a large
+// block alone, its size plus a 16-byte header rounded to pages), which Linux (6.7 on) places on
+// a 2 MiB boundary. Elsewhere the mapping is merely a little larger than needed.
+std::size_t huge_page_capacity(std::size_t count, std::size_t size) {
+  constexpr std::size_t kMallocHeaderRoom = 64;  // over glibc's 16 bytes and its rounding
+  const std::size_t bytes = count * size;
+  if (bytes < kHugePageBytes / 2) return count;
+  const std::size_t mapped =
+      (bytes + kMallocHeaderRoom + kHugePageBytes - 1) / kHugePageBytes * kHugePageBytes;
+  return (mapped - kMallocHeaderRoom) / size;
 }
 
 // Faults in the first `bytes` of a buffer about to be filled, in one call: in this VM every
@@ -1057,7 +1082,8 @@ class SampleFileReader {
     if (expected_bytes_ > 0 && file_.samples.size() == kLinesBeforeReserve) {
       // Bytes per sample so far, with an eighth to spare for a file whose lines grow longer.
       const std::size_t per_sample = std::max<std::size_t>(1, bytes_fed_ / kLinesBeforeReserve);
-      file_.samples.reserve(expected_bytes_ / per_sample * 9 / 8 + kLinesBeforeReserve);
+      file_.samples.reserve(huge_page_capacity(
+          expected_bytes_ / per_sample * 9 / 8 + kLinesBeforeReserve, sizeof(Eigen::Vector3d)));
       advise_huge_pages(file_.samples.data(), file_.samples.capacity() * sizeof(Eigen::Vector3d));
       // The expected samples without the spare eighth, which a file of even lines leaves unused.
       populate(file_.samples.data(), expected_bytes_ / per_sample * sizeof(Eigen::Vector3d));
