@@ -223,6 +223,94 @@ TEST(SampleFile, ALastLineEndsAtItsEndWhateverTheBufferHeldBefore) {
   }
 }
 
+// The one-scan path finds a number's end and its point from one 8-byte load: each token in
+// each column of a later line must give what the general path gives that line (the same
+// sample to the bit, or the same error), and a number strtod's double. The general path is
+// made to read it by a serial-monitor timestamp before it, which the one-scan path leaves to
+// it and which the general path drops. The tokens sit at the edges of that load: a point at
+// each place, fractions with leading zeros, 7 and 8 bytes, two points, '/', signs, exponents.
+TEST(SampleFile, ReadsEachNumberAtTheEdgesOfItsLoadAsTheGeneralPathDoes) {
+  const std::vector<std::string> tokens = {
+      "0",        "7",         "-0",         "-0.00",   "1.05",     "1.005",    "0.0001",
+      "-261.42",  "123456.7",  "1.234567",   "1234567", "-1234567", "12345678", "1234.567",
+      "12345.67", "1.2345678", "9.99999999", "0000001", "00.5",     "1.2.3",    "1..2",
+      "12.",      ".5",        "-.5",        "-",       "--1",      "+7",       "1/2",
+      "1.2/",     "1e3",       "-1.5e-3",    "1.0e+2",  "12.3x",    "1:2",      "0x10",
+      "5.",       "3.-1",      "1.5-"};
+  const std::vector<std::string> separators = {" ", "\t", ",", " , ", "  "};
+  const std::vector<std::string> ends = {"", "\r", " ", "\t", ","};
+  const auto read_or_error = [](const std::string& text, std::string& error) {
+    std::optional<SampleFile> file;
+    try {
+      file = read_sample_text(text, SampleFileOptions{});
+    } catch (const SampleFileError& e) {
+      error = e.what();
+    }
+    return file;
+  };
+  int compared_with_strtod = 0;
+  for (const std::string& token : tokens) {
+    for (std::size_t column = 0; column < 3; ++column) {
+      for (const std::string& separator : separators) {
+        for (const std::string& end : ends) {
+          std::vector<std::string> fields = {"-3.25", "40.16", "7"};
+          fields[column] = token;
+          const std::string line = fields[0] + separator + fields[1] + separator + fields[2] + end;
+          // Without a newline too: the last line ends at the zeroed slack, not at a '\n'.
+          for (const std::string& last : {std::string("\n"), std::string()}) {
+            SCOPED_TRACE("line '" + line + "'" + (last.empty() ? ", last" : ""));
+            const std::string first = "0 0 0" + end + "\n";
+            std::string fast_error;
+            std::string general_error;
+            const auto fast = read_or_error(first + line + last, fast_error);
+            const auto general =
+                read_or_error(first + "12:01:02.345 -> " + line + last, general_error);
+            ASSERT_EQ(fast_error, general_error);
+            ASSERT_EQ(fast.has_value(), general.has_value());
+            if (!fast) continue;
+            ASSERT_EQ(fast->samples.size(), general->samples.size());
+            ASSERT_EQ(fast->skipped_lines, general->skipped_lines);
+            if (fast->samples.size() < 2) continue;
+            for (Eigen::Index axis = 0; axis < 3; ++axis) {
+              ASSERT_EQ(std::bit_cast<std::uint64_t>(fast->samples[1](axis)),
+                        std::bit_cast<std::uint64_t>(general->samples[1](axis)));
+            }
+            const double expected = std::strtod(token.c_str(), nullptr);
+            const auto axis = static_cast<Eigen::Index>(column);
+            ASSERT_EQ(std::bit_cast<std::uint64_t>(fast->samples[1](axis)),
+                      std::bit_cast<std::uint64_t>(expected));
+            ++compared_with_strtod;
+          }
+        }
+      }
+    }
+  }
+  EXPECT_GT(compared_with_strtod, 1000);  // most tokens are numbers the fit takes
+}
+
+// A line torn across two reads of the reader's buffer is moved to its front and read whole:
+// at each of a line's phases across the buffer's end, the torn line gives its sample.
+TEST(SampleFile, ALineTornAcrossTheBuffersEndIsReadWhole) {
+  const std::string torn = "-261.42\t-75.88, 16.77\r";
+  for (std::size_t phase = 0; phase <= torn.size() + 1; ++phase) {
+    SCOPED_TRACE(std::to_string(phase) + " bytes of the line before the buffer's end");
+    // Lines of "1 2 3" padded with blanks up to kMaxLineBytes - phase bytes, then the torn line.
+    std::string text;
+    const std::size_t before = kMaxLineBytes - phase;
+    while (text.size() + 12 < before) text += "1 2 3\n";
+    text += std::string(before - text.size() - 6, ' ') + "1 2 3\n";
+    ASSERT_EQ(text.size(), before);
+    text += torn + "\n4.5 5.5 -6.5\n";
+    for (const bool as_stream : {false, true}) {
+      const SampleFile file = as_stream ? read(text) : read_sample_text(text, SampleFileOptions{});
+      ASSERT_GE(file.samples.size(), 2u);
+      EXPECT_EQ(file.samples[file.samples.size() - 2], Eigen::Vector3d(-261.42, -75.88, 16.77));
+      EXPECT_EQ(file.samples.back(), Eigen::Vector3d(4.5, 5.5, -6.5));
+      EXPECT_EQ(file.skipped_lines, 0u);
+    }
+  }
+}
+
 TEST(SampleFile, KeepsTheHeaderNamesAndTheChosenColumns) {
   const SampleFile file = read("# log\nax,ay,az,mx,my,mz\n0,0,1,0.1,0.2,0.3\n", {"mx", "my", "mz"});
   ASSERT_TRUE(file.header.has_value());
