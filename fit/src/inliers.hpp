@@ -13,6 +13,8 @@
 
 #include <Eigen/Core>
 
+#include "magcal/fit/sample_passes.hpp"
+
 namespace magcal::fit::detail {
 
 // The approximate geometric distance (input units) of a sample from the ellipsoid
@@ -24,7 +26,9 @@ class ResidualOf {
  public:
   ResidualOf(const Eigen::Matrix3d& A, const Eigen::Vector3d& b);
 
-  double operator()(const Eigen::Vector3d& m) const {
+  // Always inlined: GCC kept it a call in the outlier rounds' loops, reloading both matrices
+  // for every sample.
+  [[gnu::always_inline]] double operator()(const Eigen::Vector3d& m) const {
     const Eigen::Vector3d d = m - b_;
     const double g = (L_ * d).norm();
     // |grad g| = |L^T L d| / g, so (g - 1) / |grad g| = (g - 1) g / |L^T L d|.
@@ -66,6 +70,29 @@ class Inliers {
 
   // The mask, empty unless made from one.
   const std::vector<bool>& mask() const { return mask_; }
+
+  // One pass calling each(i, m) for the selected samples only. The kind is tested once per
+  // pass, not per sample: inside contains() the switch kept the passes' loops from being
+  // compiled for the one kind they see.
+  template <typename Each>
+  void for_each_in(const SamplePasses& samples, Each&& each) const {
+    switch (kind_) {
+      case Kind::all:
+        for_each_sample(samples, each);
+        return;
+      case Kind::mask:
+        for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+          if (mask_[i]) each(i, m);
+        });
+        return;
+      case Kind::within:
+      case Kind::near:
+        for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+          if (contains(i, m)) each(i, m);
+        });
+        return;
+    }
+  }
 
  private:
   enum class Kind { all, mask, within, near };

@@ -72,26 +72,28 @@ class CoverageCount {
 // distances), fed one sample at a time so that the verification's two fits and the coverage
 // share each pass over the samples: a pass over 1e6 samples is bound by memory, not arithmetic.
 // Each fit's sums see the same operations in the same order as when it runs alone.
+// kIdentity: the fit of the raw samples (K = I, b = 0) without the product: I (m - 0) differs
+// from m at most in the sign of a zero, which no sum below can keep (they start at +0, and
+// +0 + -0 = +0), so the result is the same to the bit. A template parameter, so that each
+// pass's loop is compiled for the fits it runs.
+template <bool kIdentity>
 class SpherePasses {
  public:
   SpherePasses(const Eigen::Matrix3d& K, const Eigen::Vector3d& b) : K_(K), b_(b) {}
-
-  // The fit of the raw samples (K = I, b = 0) without the product: I (m - 0) differs from m
-  // at most in the sign of a zero, which no sum below can keep (they start at +0, and
-  // +0 + -0 = +0), so the result is the same to the bit.
-  static SpherePasses raw() {
-    SpherePasses passes(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero());
-    passes.identity_ = true;
-    return passes;
-  }
+  SpherePasses() requires kIdentity : K_(Eigen::Matrix3d::Identity()),
+                                      b_(Eigen::Vector3d::Zero()) {}
 
   Eigen::Vector3d map(const Eigen::Vector3d& m) const {
-    if (identity_) return m;
-    return K_ * (m - b_);
+    if constexpr (kIdentity) {
+      return m;
+    } else {
+      return K_ * (m - b_);
+    }
   }
 
-  // Pass 1: p = map(m).
-  void add_mapped(const Eigen::Vector3d& p) {
+  // Pass 1: p = map(m). The per-sample steps are always inlined: GCC left add_centred a call,
+  // with every sum loaded and stored again per sample.
+  [[gnu::always_inline]] void add_mapped(const Eigen::Vector3d& p) {
     mean_ += p;
     ++used_;
   }
@@ -103,16 +105,24 @@ class SpherePasses {
   }
 
   // Pass 2. Sums of x x^T, x and |x|^2 (x, |x|^2 x) in centred coordinates give the normal
-  // equations of the linear fit |x|^2 = 2 c.x + k, k = r^2 - |c|^2 (rows (2x, 1)).
-  void add_centred(const Eigen::Vector3d& m) {
+  // equations of the linear fit |x|^2 = 2 c.x + k, k = r^2 - |c|^2 (rows (2x, 1)). Only the
+  // upper triangle of x x^T is summed and mirrored at the end: x_i x_j and x_j x_i are the
+  // same double (multiplication commutes exactly), so the mirror is the sum of the other.
+  [[gnu::always_inline]] void add_centred(const Eigen::Vector3d& m) {
     const Eigen::Vector3d x = map(m) - mean_;
     const double r2 = x.squaredNorm();
-    xx_.noalias() += x * x.transpose();
+    xx00_ += x(0) * x(0);
+    xx01_ += x(0) * x(1);
+    xx02_ += x(0) * x(2);
+    xx11_ += x(1) * x(1);
+    xx12_ += x(1) * x(2);
+    xx22_ += x(2) * x(2);
     x_sum_ += x;
     x_r2_ += r2 * x;
     r2_sum_ += r2;
   }
   bool end_second_pass() {
+    xx_ << xx00_, xx01_, xx02_, xx01_, xx11_, xx12_, xx02_, xx12_, xx22_;
     const double scale = std::sqrt(r2_sum_ / count_);
     if (!(scale > 0) || !std::isfinite(scale)) return false;
     // Scale to O(1) so that the eigenvalue test below is scale-free.
@@ -137,7 +147,7 @@ class SpherePasses {
   }
 
   // Pass 3.
-  void add_distance(const Eigen::Vector3d& m) {
+  [[gnu::always_inline]] void add_distance(const Eigen::Vector3d& m) {
     const double distance = (map(m) - center_).norm();
     distance_sum_ += distance;
     distance_sq_sum_ += distance * distance;
@@ -159,10 +169,10 @@ class SpherePasses {
  private:
   Eigen::Matrix3d K_;
   Eigen::Vector3d b_;
-  bool identity_ = false;  // K_ = I and b_ = 0
   std::size_t used_ = 0;
   double count_ = 0;
   Eigen::Vector3d mean_ = Eigen::Vector3d::Zero();
+  double xx00_ = 0, xx01_ = 0, xx02_ = 0, xx11_ = 0, xx12_ = 0, xx22_ = 0;
   Eigen::Matrix3d xx_ = Eigen::Matrix3d::Zero();
   Eigen::Vector3d x_sum_ = Eigen::Vector3d::Zero();
   Eigen::Vector3d x_r2_ = Eigen::Vector3d::Zero();
@@ -172,38 +182,30 @@ class SpherePasses {
   double distance_sq_sum_ = 0;
 };
 
-// Runs the three passes of every fit in `fits` over the selected samples, counting the coverage
+// Runs the three passes of `first` and `rest` over the selected samples, counting the coverage
 // of the first fit's mapped samples when `coverage` is not null. False when a selected sample is
 // not finite or any fit fails.
+template <typename First, typename... Rest>
 bool run_sphere_passes(const SamplePasses& samples, const Inliers& selected,
-                       std::span<SpherePasses> fits, CoverageCount* coverage) {
+                       CoverageCount* coverage, First& first, Rest&... rest) {
   bool finite = true;
-  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
-    if (!finite || !selected.contains(i, m)) return;
-    if (!m.allFinite()) {
-      finite = false;
-      return;
-    }
-    for (std::size_t f = 0; f < fits.size(); ++f) {
-      const Eigen::Vector3d p = fits[f].map(m);
-      fits[f].add_mapped(p);
-      if (f == 0 && coverage != nullptr) coverage->add(p);
-    }
+  selected.for_each_in(samples, [&](std::size_t, const Eigen::Vector3d& m) {
+    // A non-finite sample fails the fit whatever the sums hold, so the test need not stop them.
+    finite = finite && m.allFinite();
+    const Eigen::Vector3d p = first.map(m);
+    first.add_mapped(p);
+    if (coverage != nullptr) coverage->add(p);
+    (rest.add_mapped(rest.map(m)), ...);
   });
-  if (!finite) return false;
-  for (SpherePasses& fit : fits) {
-    if (!fit.end_first_pass()) return false;
-  }
-  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
-    if (!selected.contains(i, m)) return;
-    for (SpherePasses& fit : fits) fit.add_centred(m);
+  if (!finite || !first.end_first_pass() || !(rest.end_first_pass() && ...)) return false;
+  selected.for_each_in(samples, [&](std::size_t, const Eigen::Vector3d& m) {
+    first.add_centred(m);
+    (rest.add_centred(m), ...);
   });
-  for (SpherePasses& fit : fits) {
-    if (!fit.end_second_pass()) return false;
-  }
-  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
-    if (!selected.contains(i, m)) return;
-    for (SpherePasses& fit : fits) fit.add_distance(m);
+  if (!first.end_second_pass() || !(rest.end_second_pass() && ...)) return false;
+  selected.for_each_in(samples, [&](std::size_t, const Eigen::Vector3d& m) {
+    first.add_distance(m);
+    (rest.add_distance(m), ...);
   });
   return true;
 }
@@ -214,20 +216,23 @@ namespace detail {
 
 std::optional<SphereWithSpread> fit_sphere_of(const SamplePasses& samples, const Inliers& selected,
                                               const Eigen::Matrix3d& K, const Eigen::Vector3d& b) {
-  std::array<SpherePasses, 1> fit{SpherePasses(K, b)};
-  if (!run_sphere_passes(samples, selected, fit, nullptr)) return std::nullopt;
-  return fit[0].result();
+  SpherePasses<false> fit(K, b);
+  if (!run_sphere_passes(samples, selected, nullptr, fit)) return std::nullopt;
+  return fit.result();
 }
 
 std::optional<VerificationSpheres> verification_spheres(const SamplePasses& samples,
                                                         const Inliers& selected,
                                                         const Eigen::Matrix3d& K,
                                                         const Eigen::Vector3d& b) {
-  std::array<SpherePasses, 2> fits{SpherePasses(K, b), SpherePasses::raw()};
+  SpherePasses<false> calibrated_fit(K, b);
+  SpherePasses<true> raw_fit;
   CoverageCount coverage;
-  if (!run_sphere_passes(samples, selected, fits, &coverage)) return std::nullopt;
-  auto calibrated = fits[0].result();
-  auto raw = fits[1].result();
+  if (!run_sphere_passes(samples, selected, &coverage, calibrated_fit, raw_fit)) {
+    return std::nullopt;
+  }
+  auto calibrated = calibrated_fit.result();
+  auto raw = raw_fit.result();
   if (!calibrated || !raw) return std::nullopt;
   return VerificationSpheres{*calibrated, *raw, coverage.result()};
 }
@@ -235,9 +240,8 @@ std::optional<VerificationSpheres> verification_spheres(const SamplePasses& samp
 Coverage coverage_of(const SamplePasses& samples, const Inliers& selected,
                      const Eigen::Vector3d& center, const Eigen::Matrix3d& K) {
   CoverageCount coverage;
-  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
-    if (selected.contains(i, m)) coverage.add(K * (m - center));
-  });
+  selected.for_each_in(
+      samples, [&](std::size_t, const Eigen::Vector3d& m) { coverage.add(K * (m - center)); });
   return coverage.result();
 }
 
