@@ -163,42 +163,6 @@ class NoiseRootSearch {
 
 }  // namespace
 
-namespace {
-
-// The sums x^A y^B z^c for c = 0 .. 4-A-B, which lie in a run (make_moment_table's order: a
-// outer, then b, then c), then the runs after it. Unrolled at compile time so the runs' adds
-// are independent of one another (the compiler pairs them into vector instructions); each sum
-// still gets the one product px[A] py[B] pz[c] it got from the nested loops.
-template <std::size_t A, std::size_t B>
-void add_moment_runs(double*& next, const std::array<double, 5>& px,
-                     const std::array<double, 5>& py, const std::array<double, 5>& pz) {
-  if constexpr (A + B <= 4) {
-    constexpr std::size_t kRun = 5 - A - B;
-    const double pab = px[A] * py[B];
-    for (std::size_t c = 0; c < kRun; ++c) next[c] += pab * pz[c];
-    next += kRun;
-    add_moment_runs<A, B + 1>(next, px, py, pz);
-  } else if constexpr (A < 4) {
-    add_moment_runs<A + 1, 0>(next, px, py, pz);
-  }
-}
-
-}  // namespace
-
-void MomentSums::add(const Eigen::Vector3d& x, double weight) {
-  std::array<double, 5> px{1, x.x(), 0, 0, 0};
-  std::array<double, 5> py{1, x.y(), 0, 0, 0};
-  std::array<double, 5> pz{weight, weight * x.z(), 0, 0, 0};
-  for (std::size_t k = 2; k < 5; ++k) {
-    px[k] = px[k - 1] * x.x();
-    py[k] = py[k - 1] * x.y();
-    pz[k] = pz[k - 1] * x.z();
-  }
-  double* next = sum.data();
-  add_moment_runs<0, 0>(next, px, py, pz);
-  count += weight;
-}
-
 MomentSums& MomentSums::operator+=(const MomentSums& other) {
   for (std::size_t i = 0; i < sum.size(); ++i) sum[i] += other.sum[i];
   count += other.count;

@@ -138,8 +138,8 @@ Solved solve_moments(const MomentSums& moments, Model model, const Scaling& scal
 }
 
 // The residuals' histogram: counts of the bit patterns' top 16 bits (exponent and 4 mantissa
-// bits: 1/16 of an octave per bucket), filled in the pass that measures them. Residuals are
-// never negative or NaN (ResidualOf), so their patterns order like their values.
+// bits: 1/16 of an octave per bucket), filled in the pass that measures samples read again.
+// Residuals are never negative or NaN (ResidualOf), so their patterns order like their values.
 struct ResidualHistogram {
   static constexpr int kShift = 48;
   std::vector<std::uint32_t> count;
@@ -158,20 +158,56 @@ std::pair<std::size_t, std::size_t> bucket_of_kth(const std::vector<std::uint32_
   return {bucket, below};
 }
 
-// The k-th smallest (0-based) of `values`: the value std::nth_element puts at k, found without
-// copying or reordering them all. The histogram of the patterns (made with the values) finds
-// the bucket holding it, and only that bucket is copied to `work` and selected.
-double kth_smallest(std::span<const double> values, const ResidualHistogram& histogram,
-                    std::size_t k, std::vector<double>& work) {
-  constexpr int kShift = ResidualHistogram::kShift;
-  const auto [bucket, below] = bucket_of_kth(histogram.count, k);
+// The k-th smallest (0-based) of `values`, the value std::nth_element puts at k, without the
+// pass of a histogram: an evenly spaced subsample of kBracketSubsample values gives a bracket
+// [lo, hi] around the k-th by its own ranks (4 binomial sigmas either side of the k-th's
+// expected rank), and one pass counts the values below lo and collects those within. When the
+// k-th lies among them it is the (k - below)-th smallest of those (every value below lo ranks
+// before them, every value above hi after); otherwise all are copied and selected. Either way
+// the value is exact: the subsample only decides how much is copied. Residuals are never NaN.
+double kth_by_bracket(std::span<const double> values, std::size_t k, std::vector<double>& work) {
+  constexpr std::size_t kBracketSubsample = 4096;
+  const std::size_t n = values.size();
+  const std::size_t stride = std::max<std::size_t>(n / kBracketSubsample, 1);
   work.clear();
-  for (double v : values) {
-    if ((std::bit_cast<std::uint64_t>(v) >> kShift) == bucket) work.push_back(v);
+  for (std::size_t i = 0; i < n; i += stride) work.push_back(values[i]);
+  const std::size_t picked = work.size();
+  const double q = (static_cast<double>(k) + 0.5) / static_cast<double>(n);
+  const double centre = q * static_cast<double>(picked);
+  const double margin = 4 * std::sqrt(static_cast<double>(picked) * q * (1 - q)) + 2;
+  const auto rank = [picked](double r) {
+    return static_cast<std::size_t>(std::clamp(r, 0.0, static_cast<double>(picked - 1)));
+  };
+  const auto select = [&work](std::size_t j) {
+    std::nth_element(work.begin(), work.begin() + static_cast<std::ptrdiff_t>(j), work.end());
+    return work[j];
+  };
+  const std::size_t j_hi = rank(centre + margin);
+  const double hi = select(j_hi);
+  // nth_element left every value before j_hi no larger than hi: lo is selected among those.
+  const std::size_t j_lo = rank(centre - margin);
+  std::nth_element(work.begin(), work.begin() + static_cast<std::ptrdiff_t>(j_lo),
+                   work.begin() + static_cast<std::ptrdiff_t>(j_hi));
+  const double lo = j_lo < j_hi ? work[j_lo] : hi;
+  // Without branches: a value is always stored, and kept by counting it only when it lies in
+  // the bracket (about half the values lie below lo, at random: a branch there mispredicted
+  // half the time). More than `capacity` within is taken for a bad bracket.
+  const std::size_t capacity = n / 8 + 1024;
+  work.assign(capacity + 1, 0.0);
+  std::size_t below = 0;
+  std::size_t within = 0;
+  for (const double v : values) {
+    below += v < lo ? 1 : 0;
+    work[std::min(within, capacity)] = v;
+    within += (lo <= v) & (v <= hi) ? 1 : 0;
   }
-  const auto at = work.begin() + static_cast<std::ptrdiff_t>(k - below);
-  std::nth_element(work.begin(), at, work.end());
-  return *at;
+  if (within > capacity || k < below || k - below >= within) {
+    work.assign(values.begin(), values.end());
+    below = 0;
+  } else {
+    work.resize(within);
+  }
+  return select(k - below);
 }
 
 // The same k-th smallest of residual(m) over samples read again: one more 16-bit digit of its
@@ -415,18 +451,22 @@ StartingMoments starting_moments(const SamplePasses& samples, const Kept& kept,
   const std::size_t n = samples.size();
   start.groups.resize(std::min(kJackknifeGroups, n));
   GroupWalk walk(n, start.groups.size());
+  // The scatter's upper triangle, mirrored at the end: x_i x_j and x_j x_i are the same double.
+  double c00 = 0, c01 = 0, c02 = 0, c11 = 0, c12 = 0, c22 = 0;
   const auto add = [&](std::size_t i, const Eigen::Vector3d& m) {
     const Eigen::Vector3d x = (m - scaling.center) / scaling.scale;
-    if (covariance != nullptr) *covariance += x * x.transpose();
+    if (covariance != nullptr) {
+      c00 += x(0) * x(0);
+      c01 += x(0) * x(1);
+      c02 += x(0) * x(2);
+      c11 += x(1) * x(1);
+      c12 += x(1) * x(2);
+      c22 += x(2) * x(2);
+    }
     start.groups[walk.group_at(i)].add(x);
   };
-  if (kept.trimmed) {
-    for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
-      if (kept.kept.contains(i, m)) add(i, m);
-    });
-  } else {
-    for_each_sample(samples, add);  // the common case, as fast as before the trim
-  }
+  kept.kept.for_each_in(samples, add);
+  if (covariance != nullptr) *covariance << c00, c01, c02, c01, c11, c12, c02, c12, c22;
   return start;
 }
 
@@ -448,13 +488,13 @@ class OutlierRounds {
         residual_(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero()),
         selection_(start.kept) {
     if (held_ != nullptr) {
-      residuals_.emplace(held_->size());
-      mask_.assign(held_->size(), true);
-      if (start.trimmed) {
-        for (std::size_t i = 0; i < held_->size(); ++i)
-          mask_[i] = start.kept.contains(i, (*held_)[i]);
+      const std::size_t n = held_->size();
+      residuals_.emplace(n);
+      mask_.assign((n + 63) / 64, 0);
+      for (std::size_t i = 0; i < n; ++i) {
+        if (!start.trimmed || start.kept.contains(i, (*held_)[i])) mask_[i / 64] |= bit_of(i);
       }
-      next_.assign(held_->size(), false);
+      next_.assign(mask_.size(), 0);
     }
   }
 
@@ -462,16 +502,10 @@ class OutlierRounds {
   void measure(const InputEllipsoid& e) {
     residual_ = detail::ResidualOf(e.A, e.b);
     if (held_ != nullptr) {
+      // No histogram here (kth_by_bracket): its increments, one counter after another in the
+      // same few buckets, waited on each other and took a third of the rounds' time.
       const std::span<double> values = residuals_->values();
-      if (select_all()) {
-        for (std::size_t i = 0; i < held_->size(); ++i) values[i] = residual_((*held_)[i]);
-        return;
-      }
-      histogram_.clear();
-      for (std::size_t i = 0; i < held_->size(); ++i) {
-        values[i] = residual_((*held_)[i]);
-        histogram_.add(values[i]);
-      }
+      for (std::size_t i = 0; i < held_->size(); ++i) values[i] = residual_((*held_)[i]);
       return;
     }
     histogram_.clear();
@@ -488,7 +522,7 @@ class OutlierRounds {
       std::nth_element(work_.begin(), at, work_.end());
       return *at;
     }
-    if (held_ != nullptr) return kth_smallest(residuals_->values(), histogram_, k, work_);
+    if (held_ != nullptr) return kth_by_bracket(residuals_->values(), k, work_);
     return kth_smallest_in_passes(samples_, residual_, histogram_, k);
   }
 
@@ -511,11 +545,18 @@ class OutlierRounds {
       p.groups[group_of(i, n, groups)].add((m - scaling_.center) / scaling_.scale, in ? 1.0 : -1.0);
     };
     if (held_ != nullptr) {
+      // The new mask is made a word at a time in a register: setting bits of a vector<bool> one
+      // by one made each sample wait for the previous one's store to the same word.
       const std::span<const double> values = residuals_->values();
+      std::uint64_t word = 0;
       for (std::size_t i = 0; i < n; ++i) {
         const bool in = values[i] <= limit;
-        next_[i] = in;
-        take(i, (*held_)[i], mask_[i], in);
+        word |= in ? bit_of(i) : 0;
+        take(i, (*held_)[i], (mask_[i / 64] & bit_of(i)) != 0, in);
+        if (i % 64 == 63 || i + 1 == n) {
+          next_[i / 64] = word;
+          word = 0;
+        }
       }
     } else {
       for_each_sample(samples_, [&](std::size_t i, const Eigen::Vector3d& m) {
@@ -539,10 +580,15 @@ class OutlierRounds {
   const std::vector<MomentSums>& groups() const { return sums_; }
   std::size_t selected_count() const { return selected_count_; }
   detail::Inliers selection() const {
-    return held_ != nullptr ? detail::Inliers::of_mask(mask_) : selection_;
+    if (held_ == nullptr) return selection_;
+    std::vector<bool> mask(held_->size());
+    for (std::size_t i = 0; i < mask.size(); ++i) mask[i] = (mask_[i / 64] & bit_of(i)) != 0;
+    return detail::Inliers::of_mask(std::move(mask));
   }
 
  private:
+  static std::uint64_t bit_of(std::size_t i) { return std::uint64_t{1} << (i % 64); }
+
   // Few samples in memory are selected among all of them: clearing the histogram's 256 KiB
   // and scanning it cost more than a selection over a copy of a few thousand residuals.
   static constexpr std::size_t kSelectAll = 4096;
@@ -555,10 +601,11 @@ class OutlierRounds {
   std::size_t selected_count_;
   detail::ResidualOf residual_;  // of the latest ellipsoid measured
   ResidualHistogram histogram_;
-  // Samples in memory: their residuals, the selection and the proposal's.
+  // Samples in memory: their residuals, the selection and the proposal's (bit i % 64 of word
+  // i / 64).
   std::optional<detail::ScratchBuffer> residuals_;
-  std::vector<bool> mask_;
-  std::vector<bool> next_;
+  std::vector<std::uint64_t> mask_;
+  std::vector<std::uint64_t> next_;
   std::vector<double> work_;
   // Samples read again: the selection's rule.
   detail::Inliers selection_ = detail::Inliers::all();
