@@ -49,8 +49,8 @@ struct MomentSums {
   std::array<double, kMomentCount> sum{};
   double count = 0;
 
-  // Adds the sample x with weight +1 (or removes it with weight -1). Inline: it is the body of
-  // the passes that make and update the sums, and a call per sample cost a third of it.
+  // Adds the sample x with weight +1 (or removes it with weight -1). In the header beside its
+  // runs; GCC keeps it a call, and forcing it inline measured slower in bench_fit.
   void add(const Eigen::Vector3d& x, double weight = 1.0) {
     std::array<double, 5> px{1, x.x(), 0, 0, 0};
     std::array<double, 5> py{1, x.y(), 0, 0, 0};

@@ -140,6 +140,12 @@ std::vector<Case> cases() {
   auto still = generate_samples(truth, 6000, 1.0, 5);
   still.insert(still.begin() + 3000, 40000, still[2999]);
   out.push_back({"40000 equal samples", still});
+  // Every 10th sample far off (40960 samples: the evenly spaced subsample that brackets the
+  // k-th residual in memory takes exactly those), so the bracket misses and the k-th is
+  // selected over all residuals.
+  auto striped = generate_samples(truth, 40960, 2.0, 15);
+  for (std::size_t i = 0; i < striped.size(); i += 10) striped[i] *= 1.5;
+  out.push_back({"every 10th sample off", striped});
   // Integer counts, as a 12-bit sensor gives them: many equal residuals.
   auto counts = generate_samples(truth, 20000, 2.0, 9);
   for (auto& m : counts) m = m.array().round().matrix();
