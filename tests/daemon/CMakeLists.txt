@@ -36,7 +36,8 @@ add_executable(daemon_units_e2e_test units_e2e_test.cpp)
 target_link_libraries(daemon_units_e2e_test PRIVATE magcal_test_support magcal_sim magcal_protocol
   magcal_fit GTest::gtest_main magcal_warnings util)
 # `magcal fit` on the daemon's GET /samples, in each unit.
-target_compile_definitions(daemon_units_e2e_test PRIVATE MAGCAL_PATH="$<TARGET_FILE:magcal>")
+target_compile_definitions(daemon_units_e2e_test PRIVATE MAGCAL_PATH="$<TARGET_FILE:magcal>"
+  MAGCAL_SHIPPED_CONF="${PROJECT_SOURCE_DIR}/systemd/magcald.conf")
 add_dependencies(daemon_units_e2e_test magcal)
 gtest_discover_tests(daemon_units_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 

@@ -717,6 +717,12 @@ TEST(DaemonUnits, TheSamplesChipLineSaysWhoNamedTheChip) {
        "# chip: qmc5883l (configured)",
        "configured",
        "# chip: qmc5883l (configured: the device did not identify it)"},
+      // The packaged config names no chip, so its text devices warn as an unnamed chip does.
+      {{"--config", MAGCAL_SHIPPED_CONF, "--device", "sim:format=motioncal,rate=500,seed=5"},
+       "motioncal",
+       "# chip: hmc5883l (default)",
+       "default",
+       "# chip: hmc5883l (default: the device did not identify it; the frame may be wrong)"},
       {{"--device", "sim:format=motioncal,rate=500,seed=5,chip=hmc5883l"},
        "motioncal",
        "# chip: hmc5883l (configured)",
