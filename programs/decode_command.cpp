@@ -52,29 +52,31 @@ const std::vector<cli::Option<DecodeCommandOptions>>& decode_options() {
   using V = const std::string&;
   static const std::vector<cli::Option<O>> table = {
       {{"format", "F", "auto: detected from the stream",
-        "what the bridge sends: binary, ascii, motioncal or auto"},
+        cli::lasting_text("what the bridge sends: one of " + protocol::format_names())},
        [](O& o, V v) {
          const auto format = protocol::parse_format(v);
          if (!format) throw std::invalid_argument("is not one of " + protocol::format_names());
          o.decoder.format = *format;
        }},
       {{"chip", "C", "hmc5883l",
-        "the magnetometer, hmc5883l or qmc5883l, for text formats' overflow markers (binary "
-        "frames name it)"},
+        cli::lasting_text("the magnetometer, one of " + protocol::chip_names() +
+                          ", for text formats' overflow markers (binary frames name it)")},
        [](O& o, V v) {
          const auto chip = protocol::parse_chip(v);
          if (!chip) throw std::invalid_argument("is not one of " + protocol::chip_names());
          o.decoder.chip = *chip;
        }},
       {{"units", "U", "binary: counts; motioncal: uT; ascii: --input-units",
-        "unit of the output: counts, uT, gauss or mG (binary: each frame by its own gain; "
-        "motioncal: from its 0.1 uT, not counts; ascii: from --input-units when both are uT, "
-        "gauss or mG, else a usage error)"},
+        cli::lasting_text("unit of the output: one of " + unit_names() +
+                          " (binary: each frame by its own gain; motioncal: from its 0.1 uT, not "
+                          "counts; ascii: from --input-units when both are uT, gauss or mG, else "
+                          "a usage error)")},
        [](O& o, V v) {
          o.units = parse_known_units(v);
          o.decoder.units = *o.units;
        }},
-      {{"input-units", "U", "counts", "what ascii lines carry: counts, uT, gauss or mG"},
+      {{"input-units", "U", "counts",
+        cli::lasting_text("what ascii lines carry: one of " + unit_names())},
        [](O& o, V v) { o.decoder.text_units = parse_known_units(v); }},
       {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
   };

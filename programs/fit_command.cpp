@@ -178,8 +178,9 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
         {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
     };
     const std::vector<cli::Option<O>> units = units_option_rows<O, units_of>(
-        "unit of the input: counts, uT, gauss or mG. Checks the fitted field against Earth's; "
-        "the autopilot exports need uT, gauss or mG");
+        cli::lasting_text("unit of the input: one of " + unit_names() +
+                          ". Checks the fitted field against Earth's; the autopilot exports need "
+                          "uT, gauss or mG"));
     static const std::string driver_default =
         driver_default_text("the chip the file names (a \"# chip:\" line, as GET /samples writes)");
     const std::vector<cli::Option<O>> exports = export_option_rows<O, export_of>(driver_default);

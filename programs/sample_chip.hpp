@@ -4,7 +4,6 @@
 #pragma once
 
 #include <cstddef>
-#include <deque>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -21,13 +20,11 @@ namespace magcal::programs {
 
 class FileSamples;  // file_samples.hpp: magcal-client, which takes the row only, lacks it
 
-// The --chip row's help for a command that takes the chip for `uses`. Kept for the program's
-// life: a row holds string_views, and its table is static.
+// The --chip row's help for a command that takes the chip for `uses`.
 inline std::string_view chip_option_help(std::string_view uses) {
-  static std::deque<std::string> texts;
-  return texts.emplace_back("the chip the samples came from (one of " + protocol::chip_names() +
-                            ") as a \"# chip: C\" line names it (" + std::string(uses) +
-                            "): for samples piped from magcal decode --chip C");
+  return cli::lasting_text("the chip the samples came from (one of " + protocol::chip_names() +
+                           ") as a \"# chip: C\" line names it (" + std::string(uses) +
+                           "): for samples piped from magcal decode --chip C");
 }
 
 // The --chip row for a command whose options keep the chip where `chip_of` finds it.

@@ -68,8 +68,9 @@ const std::vector<VerifyOption>& verify_options() {
     auto at = std::find_if(rows.begin(), rows.end(),
                            [](const VerifyOption& row) { return row.name == "daemon"; });
     for (const cli::Option<O>& units : units_option_rows<O, units_of>(
-             "unit of the samples in FILE: counts, uT, gauss or mG. uT, gauss and mG are "
-             "converted to the calibration's unit; a unit that cannot be is an error"))
+             cli::lasting_text("unit of the samples in FILE: one of " + unit_names() +
+                               ". uT, gauss and mG are converted to the calibration's unit; a "
+                               "unit that cannot be is an error")))
       at = rows.insert(at, VerifyOption{units, reads_file}) + 1;
     return rows;
   }();

@@ -1,6 +1,8 @@
 #include "magcal/cli/option_table.hpp"
 
 #include <algorithm>
+#include <deque>
+#include <mutex>
 
 namespace magcal::cli {
 namespace {
@@ -45,6 +47,14 @@ void append_wrapped(std::string& out, std::string_view words, std::size_t column
 }
 
 }  // namespace
+
+std::string_view lasting_text(std::string text) {
+  static std::mutex mutex;               // tables of several programs' threads may be built at once
+  static std::deque<std::string> texts;  // push_back keeps the earlier ones where they are
+  const std::lock_guard lock(mutex);
+  texts.push_back(std::move(text));
+  return texts.back();
+}
 
 Tokens tokenize(const std::vector<std::string>& args, const std::vector<const OptionText*>& rows) {
   Tokens tokens;

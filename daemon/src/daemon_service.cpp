@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <sstream>
 
+#include "api_errors.hpp"
 #include "device_identity.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/fit/verify.hpp"
@@ -55,7 +56,7 @@ std::optional<Reply> unknown_key(const json& body, std::initializer_list<const c
   for (const auto& [key, value] : body.items()) {
     bool found = false;
     for (const char* name : known) found = found || key == name;
-    if (!found) return error_reply(400, "BAD_REQUEST", "unknown field '" + key + "'");
+    if (!found) return api_error(400, ApiError::bad_request, "unknown field '" + key + "'");
   }
   return std::nullopt;
 }
@@ -79,35 +80,36 @@ DaemonService::DaemonService(SessionStore& store, const DeviceReader& device, bo
 Reply DaemonService::start_session(const json& body) {
   StartRequest request;
   if (!body.is_null()) {
-    if (!body.is_object()) return error_reply(400, "BAD_REQUEST", "the body must be a JSON object");
+    if (!body.is_object())
+      return api_error(400, ApiError::bad_request, "the body must be a JSON object");
     if (auto error =
             unknown_key(body, {"label", "max_samples", "duration_s", "auto_stop_coverage"}))
       return *error;
     if (body.contains("label") && !body["label"].is_null()) {
       if (!body["label"].is_string() || !report::valid_label(body["label"].get<std::string>()))
-        return error_reply(400, "BAD_REQUEST", "label must be " + report::label_rule());
+        return api_error(400, ApiError::bad_request, "label must be " + report::label_rule());
       request.label = body["label"].get<std::string>();
     }
     if (body.contains("max_samples") && !body["max_samples"].is_null()) {
       const json& value = body["max_samples"];
       if (!value.is_number_unsigned() || value.get<std::uint64_t>() == 0 ||
           value.get<std::uint64_t>() > 100'000'000)
-        return error_reply(400, "BAD_REQUEST",
-                           "max_samples must be an integer from 1 to 100000000");
+        return api_error(400, ApiError::bad_request,
+                         "max_samples must be an integer from 1 to 100000000");
       request.max_samples = value.get<std::uint64_t>();
     }
     if (body.contains("duration_s") && !body["duration_s"].is_null()) {
       const json& value = body["duration_s"];
       if (!positive_finite(value) || value.get<double>() > 7 * 86400)
-        return error_reply(400, "BAD_REQUEST",
-                           "duration_s must be a number of seconds in (0, 604800]");
+        return api_error(400, ApiError::bad_request,
+                         "duration_s must be a number of seconds in (0, 604800]");
       request.duration_s = value.get<double>();
     }
     if (body.contains("auto_stop_coverage") && !body["auto_stop_coverage"].is_null()) {
       const json& value = body["auto_stop_coverage"];
       if (!value.is_number() || !report::valid_auto_stop_coverage(value.get<double>()))
-        return error_reply(400, "BAD_REQUEST",
-                           "auto_stop_coverage must be " + report::auto_stop_coverage_rule());
+        return api_error(400, ApiError::bad_request,
+                         "auto_stop_coverage must be " + report::auto_stop_coverage_rule());
       request.auto_stop_coverage = value.get<double>();
     }
   }
@@ -120,42 +122,44 @@ Reply DaemonService::start_session(const json& body) {
   auto session = store_.start(request);
   if (!session) {
     const json current = store_.current_session_json();
-    return error_reply(409, "ALREADY_COLLECTING",
-                       "session " + (current.is_object() ? current["id"].get<std::string>() : "?") +
-                           " is collecting; POST /stop first");
+    return api_error(409, ApiError::already_collecting,
+                     "session " + (current.is_object() ? current["id"].get<std::string>() : "?") +
+                         " is collecting; POST /stop first");
   }
   return json_reply(201, std::move(*session));
 }
 
 Reply DaemonService::stop_session() {
   auto session = store_.stop();
-  if (!session) return error_reply(409, "NOT_COLLECTING", "no session is collecting");
+  if (!session) return api_error(409, ApiError::not_collecting, "no session is collecting");
   return json_reply(200, std::move(*session));
 }
 
 std::optional<Reply> DaemonService::fit_request(const json& body, fit::FitOptions& options,
                                                 std::optional<Unit>& units) const {
   if (body.is_null()) return std::nullopt;
-  if (!body.is_object()) return error_reply(400, "BAD_REQUEST", "the body must be a JSON object");
+  if (!body.is_object())
+    return api_error(400, ApiError::bad_request, "the body must be a JSON object");
   if (auto error = unknown_key(body, {"model", "form", "field", "units", "acceptance", "prior"}))
     return *error;
   if (body.contains("units") && !body["units"].is_null()) {
     units = body["units"].is_string() ? parse_unit(body["units"].get<std::string>()) : std::nullopt;
     if (!units || *units == Unit::unknown)
-      return error_reply(400, "BAD_REQUEST", "units must be one of " + unit_names());
+      return api_error(400, ApiError::bad_request, "units must be one of " + unit_names());
   }
   if (body.contains("model") && !body["model"].is_null()) {
     const auto model = body["model"].is_string()
                            ? fit::parse_model(body["model"].get<std::string>())
                            : std::nullopt;
     if (!model)
-      return error_reply(400, "BAD_REQUEST", "model must be one of " + fit::model_names());
+      return api_error(400, ApiError::bad_request, "model must be one of " + fit::model_names());
     options.model = *model;
   }
   if (body.contains("form") && !body["form"].is_null()) {
     const auto form =
         body["form"].is_string() ? fit::parse_form(body["form"].get<std::string>()) : std::nullopt;
-    if (!form) return error_reply(400, "BAD_REQUEST", "form must be one of " + fit::form_names());
+    if (!form)
+      return api_error(400, ApiError::bad_request, "form must be one of " + fit::form_names());
     options.form = *form;
   }
   if (body.contains("field") && !body["field"].is_null()) {
@@ -163,7 +167,7 @@ std::optional<Reply> DaemonService::fit_request(const json& body, fit::FitOption
     // export) or the result's 9 significant digits can carry.
     if (!positive_finite(body["field"]) || body["field"].get<double>() < kMinTargetField ||
         body["field"].get<double>() > kMaxTargetField)
-      return error_reply(400, "BAD_REQUEST", "field must be a number from 0.001 to 1000000");
+      return api_error(400, ApiError::bad_request, "field must be a number from 0.001 to 1000000");
     options.field = body["field"].get<double>();
   }
   return std::nullopt;
@@ -200,9 +204,9 @@ std::optional<Reply> DaemonService::fit_units(const std::string& session_id, Uni
                        " if they carry " + wanted
                  : "start magcald with " + option + " " + wanted;
   }
-  return error_reply(409, "UNITS_UNAVAILABLE",
-                     std::string("the samples are stored in ") + to_string(stored) +
-                         " and cannot be converted to " + wanted + " (" + advice + ")");
+  return api_error(409, ApiError::units_unavailable,
+                   std::string("the samples are stored in ") + to_string(stored) +
+                       " and cannot be converted to " + wanted + " (" + advice + ")");
 }
 
 Reply DaemonService::fit(const json& body) {
@@ -213,7 +217,7 @@ Reply DaemonService::fit(const json& body) {
   if (auto error = request_acceptance(body, report::AcceptanceDocument::fit, limits)) return *error;
   auto snapshot = store_.snapshot();
   if (!snapshot)
-    return error_reply(409, "NO_SESSION", "there is no session to fit; POST /start first");
+    return api_error(409, ApiError::no_session, "there is no session to fit; POST /start first");
   const Unit stored_units = snapshot->unit_or(device_.sample_units());
   if (auto error = fit_units(snapshot->session_id, stored_units, requested_units, options.units))
     return *error;
@@ -270,7 +274,7 @@ std::optional<Reply> DaemonService::request_acceptance(const json& body,
     report::check_limits_apply(report::merge_acceptance_json({}, body["acceptance"]), document);
     limits = report::merge_acceptance_json(limits, body["acceptance"]);
   } catch (const report::AcceptanceError& error) {
-    return error_reply(400, "BAD_REQUEST", error.what());
+    return api_error(400, ApiError::bad_request, error.what());
   }
   return std::nullopt;
 }
@@ -285,15 +289,15 @@ void DaemonService::hand_to_hook(const json& document, const char* kind, std::ui
 
 Reply DaemonService::verify(const json& body) {
   if (!body.is_object())
-    return error_reply(400, "BAD_REQUEST",
-                       R"(the body must be a JSON object, e.g. {"calibration": "latest"})");
+    return api_error(400, ApiError::bad_request,
+                     R"(the body must be a JSON object, e.g. {"calibration": "latest"})");
   if (auto error = unknown_key(body, {"calibration", "acceptance", "session"})) return *error;
   if (body.contains("session") && !body["session"].is_null() && !body["session"].is_string())
-    return error_reply(400, "BAD_REQUEST",
-                       "session must be the id of the session to verify (default: the current)");
+    return api_error(400, ApiError::bad_request,
+                     "session must be the id of the session to verify (default: the current)");
   if (!body.contains("calibration") || !body["calibration"].is_string())
-    return error_reply(400, "BAD_REQUEST",
-                       "calibration must be a session id or \"latest\" (the newest fit)");
+    return api_error(400, ApiError::bad_request,
+                     "calibration must be a session id or \"latest\" (the newest fit)");
   report::AcceptanceLimits limits;
   if (auto error = request_acceptance(body, report::AcceptanceDocument::verification, limits))
     return *error;
@@ -310,16 +314,17 @@ Reply DaemonService::verify(const json& body) {
   if (body.contains("session") && body["session"].is_string()) {
     const std::string id = body["session"].get<std::string>();
     if (!store_.session_json(id))
-      return error_reply(404, "NO_SUCH_SESSION", "no session '" + id + "'");
+      return api_error(404, ApiError::no_such_session, "no session '" + id + "'");
     std::string why;
     snapshot = store_.session_samples(id, &why);
     if (!snapshot)
-      return error_reply(409, "SAMPLES_UNAVAILABLE",
-                         "the samples of session '" + id + "' cannot be read: " + why);
+      return api_error(409, ApiError::samples_unavailable,
+                       "the samples of session '" + id + "' cannot be read: " + why);
   } else {
     snapshot = store_.snapshot();
     if (!snapshot)
-      return error_reply(409, "NO_SESSION", "there is no session to verify; POST /start first");
+      return api_error(409, ApiError::no_session,
+                       "there is no session to verify; POST /start first");
   }
   if (auto error = match_units(stored, *snapshot)) return *error;
   const fit::VerificationOutcome outcome = fit::verify_calibration(
@@ -346,14 +351,15 @@ Reply export_reply(const json& result, const std::optional<std::string>& format,
   for (const auto& [name, value] : params) {
     try {
       if (!report::set_export_option(options, name, value))
-        return error_reply(400, "BAD_REQUEST", "'" + name + "' is not an export option");
+        return api_error(400, ApiError::bad_request, "'" + name + "' is not an export option");
     } catch (const std::invalid_argument& error) {
-      return error_reply(400, "BAD_REQUEST", error.what());
+      return api_error(400, ApiError::bad_request, error.what());
     }
   }
   const auto export_format = format ? report::parse_export_format(*format) : std::nullopt;
   if (format && !export_format)
-    return error_reply(400, "BAD_FORMAT", "format must be one of " + report::export_format_names());
+    return api_error(400, ApiError::bad_format,
+                     "format must be one of " + report::export_format_names());
   // An option the reply would not use is refused, not dropped: `?driver=qmc5883l` without a
   // format, or with format=c, would otherwise answer as if the driver had been taken.
   // No format is the JSON, which takes none (value_or: GCC 12 warns of a deref here).
@@ -363,11 +369,11 @@ Reply export_reply(const json& result, const std::optional<std::string>& format,
     std::string names;
     for (const auto& [name, value] : params) names += (names.empty() ? "" : ", ") + name;
     const std::string formats = report::export_formats_taking_options();
-    return error_reply(400, "BAD_REQUEST",
-                       names + (params.size() == 1 ? " is an option" : " are options") +
-                           " of the " + formats + " exports only; " +
-                           (format ? "format=" + *format + " takes none"
-                                   : "without format=, the reply is the result JSON"));
+    return api_error(400, ApiError::bad_request,
+                     names + (params.size() == 1 ? " is an option" : " are options") + " of the " +
+                         formats + " exports only; " +
+                         (format ? "format=" + *format + " takes none"
+                                 : "without format=, the reply is the result JSON"));
   }
   if (!export_format || *export_format == report::ExportFormat::json)
     return json_reply(200, result);
@@ -387,19 +393,19 @@ Reply DaemonService::result_with(const std::string& id, const std::optional<std:
   std::optional<json> stored;
   if (id.empty()) {
     stored = store_.latest_result();
-    if (!stored) return error_reply(404, "NO_RESULT", "no fit yet; POST /fit first");
+    if (!stored) return api_error(404, ApiError::no_result, "no fit yet; POST /fit first");
   } else {
     if (!store_.session_json(id))
-      return error_reply(404, "NO_SUCH_SESSION", "no session '" + id + "'");
+      return api_error(404, ApiError::no_such_session, "no session '" + id + "'");
     stored = store_.session_result(id);
-    if (!stored) return error_reply(404, "NO_RESULT", "session '" + id + "' has no fit yet");
+    if (!stored) return api_error(404, ApiError::no_result, "session '" + id + "' has no fit yet");
   }
   return export_reply(*stored, format, params);
 }
 
 Reply DaemonService::result(const std::optional<std::string>& format) {
   const auto latest = store_.latest_result();
-  if (!latest) return error_reply(404, "NO_RESULT", "no fit yet; POST /fit first");
+  if (!latest) return api_error(404, ApiError::no_result, "no fit yet; POST /fit first");
   return export_reply(*latest, format);
 }
 
@@ -449,7 +455,7 @@ json DaemonService::status() {
 
 Reply DaemonService::samples(std::size_t from) {
   const auto extent = store_.sample_extent();
-  if (!extent) return error_reply(404, "NO_SESSION", "there is no session yet");
+  if (!extent) return api_error(404, ApiError::no_session, "there is no session yet");
   // The rows are those the session held when the request came; a collecting session's later
   // samples are for the next request, from X-Magcal-Samples-Next on.
   const std::size_t end = extent->samples;
@@ -491,16 +497,16 @@ Reply DaemonService::sessions() {
 
 Reply DaemonService::session(const std::string& id) {
   auto session = store_.session_json(id);
-  if (!session) return error_reply(404, "NO_SUCH_SESSION", "no session '" + id + "'");
+  if (!session) return api_error(404, ApiError::no_such_session, "no session '" + id + "'");
   return json_reply(200, std::move(*session));
 }
 
 Reply DaemonService::session_result(const std::string& id,
                                     const std::optional<std::string>& format) {
   if (!store_.session_json(id))
-    return error_reply(404, "NO_SUCH_SESSION", "no session '" + id + "'");
+    return api_error(404, ApiError::no_such_session, "no session '" + id + "'");
   const auto result = store_.session_result(id);
-  if (!result) return error_reply(404, "NO_RESULT", "session '" + id + "' has no fit yet");
+  if (!result) return api_error(404, ApiError::no_result, "session '" + id + "' has no fit yet");
   return export_reply(*result, format);
 }
 

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "api_errors.hpp"
 #include "log.hpp"
 #include "utc_time.hpp"
 
@@ -9,7 +10,6 @@ namespace magcal::daemon {
 
 using nlohmann::json;
 using protocol::AckStatus;
-using web::error_reply;
 using web::Reply;
 
 namespace {
@@ -41,26 +41,22 @@ Reply nak_reply(const protocol::Ack& ack) {
   const std::string what = "the bridge refused " + protocol::command_name(ack.command) + ": ";
   switch (ack.status) {
     case AckStatus::not_supported:
-      return error_reply(501, "NOT_SUPPORTED", what + reason);
+      return api_error(501, ApiError::not_supported, what + reason);
     case AckStatus::unsupported_value:
-      return error_reply(400, "UNSUPPORTED_VALUE", what + reason);
+      return api_error(400, ApiError::unsupported_value, what + reason);
     case AckStatus::no_sensor:
-      return error_reply(503, "NO_SENSOR", what + "no sensor answers the bridge");
+      return api_error(503, ApiError::no_sensor, what + "no sensor answers the bridge");
     default:
-      return error_reply(502, "BRIDGE_ERROR", what + reason);
+      return api_error(502, ApiError::bridge_error, what + reason);
   }
 }
 
 // What the chip can be set to, for a client's controls: the rates and range codes that
 // protocol's tables (command.h) accept, so no second list of them exists.
 json supported_json(protocol::Chip chip) {
-  const std::uint8_t id = protocol::chip_id(chip);
-  json rates = json::array();
-  for (unsigned rate_hz = 1; rate_hz <= 255; ++rate_hz)
-    if (magcal_rate_supported(id, rate_hz)) rates.push_back(rate_hz);
+  json rates = protocol::supported_rates_hz(chip);
   json ranges = json::array();
-  for (unsigned code = 0; code <= 255; ++code) {
-    if (!magcal_gain_supported(id, code)) continue;
+  for (const unsigned code : protocol::supported_gain_codes(chip)) {
     const auto range = protocol::range_gauss(chip, code);
     ranges.push_back({{"range", code}, {"range_ga", range ? json(*range) : json(nullptr)}});
   }
@@ -85,7 +81,7 @@ std::optional<std::string> DeviceRoutes::commands_unavailable_reason() const {
 
 std::optional<Reply> DeviceRoutes::commands_unavailable() const {
   if (auto reason = commands_unavailable_reason())
-    return error_reply(501, "NOT_SUPPORTED", *reason);
+    return api_error(501, ApiError::not_supported, *reason);
   return std::nullopt;
 }
 
@@ -95,16 +91,16 @@ std::optional<Reply> DeviceRoutes::ask(protocol::Command command, std::vector<st
   // The reader always completes it (answer, timeout, disconnect); the margin covers a busy I/O
   // thread, and a future never completed is a timeout too.
   if (future.wait_for(kCommandTimeout + std::chrono::seconds(2)) != std::future_status::ready)
-    return error_reply(504, "BRIDGE_TIMEOUT", "the bridge did not answer in time");
+    return api_error(504, ApiError::bridge_timeout, "the bridge did not answer in time");
   result = future.get();
   const std::string name = protocol::command_name(static_cast<std::uint8_t>(command));
   switch (result.outcome) {
     case CommandResult::Outcome::disconnected:
-      return error_reply(503, "DEVICE_UNAVAILABLE", "the device is not connected");
+      return api_error(503, ApiError::device_unavailable, "the device is not connected");
     case CommandResult::Outcome::timeout:
-      return error_reply(504, "BRIDGE_TIMEOUT",
-                         "the bridge did not answer " + name + " within " +
-                             std::to_string(kCommandTimeout.count()) + " ms");
+      return api_error(504, ApiError::bridge_timeout,
+                       "the bridge did not answer " + name + " within " +
+                           std::to_string(kCommandTimeout.count()) + " ms");
     case CommandResult::Outcome::answered:
       break;
   }
@@ -157,7 +153,8 @@ Reply DeviceRoutes::device() {
   CommandResult result;
   if (auto error = ask(protocol::Command::identify, {}, result)) return *error;
   const auto id = protocol::parse_identity(*result.ack);
-  if (!id) return error_reply(502, "BRIDGE_ERROR", "the bridge's identify answer is malformed");
+  if (!id)
+    return api_error(502, ApiError::bridge_error, "the bridge's identify answer is malformed");
   json out = device_json(*id);
   out["round_trip_ms"] = std::round(result.round_trip_ms * 100) / 100;
   out["supported"] = id->chip ? supported_json(*id->chip) : json(nullptr);
@@ -178,34 +175,33 @@ Reply DeviceRoutes::device() {
 
 Reply DeviceRoutes::configure(const json& body) {
   if (!body.is_object())
-    return error_reply(400, "BAD_REQUEST",
-                       R"(the body must be a JSON object, e.g. {"rate_hz": 160})");
+    return api_error(400, ApiError::bad_request,
+                     R"(the body must be a JSON object, e.g. {"rate_hz": 160})");
   for (const auto& [key, value] : body.items()) {
     if (key != "rate_hz" && key != "range")
-      return error_reply(400, "BAD_REQUEST", "unknown field '" + key + "'");
+      return api_error(400, ApiError::bad_request, "unknown field '" + key + "'");
     if (!value.is_number_unsigned() || value.get<std::uint64_t>() > 255)
-      return error_reply(400, "BAD_REQUEST", key + " must be a whole number");
+      return api_error(400, ApiError::bad_request, key + " must be a whole number");
   }
-  if (body.empty()) return error_reply(400, "BAD_REQUEST", "give rate_hz, range or both");
+  if (body.empty()) return api_error(400, ApiError::bad_request, "give rate_hz, range or both");
   if (auto error = commands_unavailable()) return *error;
   // A session's samples must come from one configuration: change it between sessions.
   if (store_.state() == "collecting")
-    return error_reply(409, "COLLECTING", "a session is collecting; POST /stop first");
+    return api_error(409, ApiError::collecting, "a session is collecting; POST /stop first");
   CommandResult result;
   if (auto error = ask(protocol::Command::identify, {}, result)) return *error;
   const auto id = protocol::parse_identity(*result.ack);
-  if (!id || !id->chip) return error_reply(503, "NO_SENSOR", "no sensor answers the bridge");
+  if (!id || !id->chip) return api_error(503, ApiError::no_sensor, "no sensor answers the bridge");
   const std::uint8_t chip = protocol::chip_id(*id->chip);
   const std::string chip_name = protocol::to_string(*id->chip);
   if (body.contains("rate_hz") && !magcal_rate_supported(chip, body["rate_hz"].get<unsigned>()))
-    return error_reply(400, "UNSUPPORTED_VALUE",
-                       "the " + chip_name + " has no rate of " + body["rate_hz"].dump() + " Hz (" +
-                           (chip == MAGCAL_CHIP_HMC5883L ? "15, 30, 75, 160" : "10, 50, 100, 200") +
-                           ")");
+    return api_error(400, ApiError::unsupported_value,
+                     "the " + chip_name + " has no rate of " + body["rate_hz"].dump() + " Hz (" +
+                         protocol::supported_rates_text(*id->chip) + ")");
   if (body.contains("range") && !magcal_gain_supported(chip, body["range"].get<unsigned>()))
-    return error_reply(400, "UNSUPPORTED_VALUE",
-                       "the " + chip_name + " has no range code " + body["range"].dump() + " (" +
-                           (chip == MAGCAL_CHIP_HMC5883L ? "0..7" : "0..1") + ")");
+    return api_error(400, ApiError::unsupported_value,
+                     "the " + chip_name + " has no range code " + body["range"].dump() + " (" +
+                         protocol::supported_gain_codes_text(*id->chip) + ")");
   if (body.contains("rate_hz")) {
     if (auto error =
             ask(protocol::Command::set_rate, {body["rate_hz"].get<std::uint8_t>()}, result))
@@ -222,12 +218,13 @@ Reply DeviceRoutes::configure(const json& body) {
 Reply DeviceRoutes::self_test() {
   if (auto error = commands_unavailable()) return *error;
   if (const auto id = device_.identity(); id && id->chip == protocol::Chip::qmc5883l)
-    return error_reply(501, "NOT_SUPPORTED", "the qmc5883l has no self-test (no bias straps)");
+    return api_error(501, ApiError::not_supported,
+                     "the qmc5883l has no self-test (no bias straps)");
   CommandResult result;
   if (auto error = ask(protocol::Command::self_test, {}, result)) return *error;
   const auto reading = protocol::parse_self_test(*result.ack);
   if (!reading)
-    return error_reply(502, "BRIDGE_ERROR", "the bridge's self-test answer is malformed");
+    return api_error(502, ApiError::bridge_error, "the bridge's self-test answer is malformed");
   const protocol::SelfTestJudgement judgement = protocol::judge_self_test(*reading);
   const std::string session = session_id();
   json out = {{"chip", "hmc5883l"},

@@ -1,5 +1,6 @@
 // What a fit or a verification takes from the store besides the samples: the prior a request
 // names, and the identity of the session (which unit, which bridge) written into its result.
+#include "api_errors.hpp"
 #include "daemon_service.hpp"
 #include "device_identity.hpp"
 #include "magcal/report/report.hpp"
@@ -23,9 +24,9 @@ std::variant<DaemonService::StoredResult, Reply> DaemonService::stored_result(
     stored = store_.session_result(source);
   }
   if (!stored)
-    return error_reply(404, "NO_RESULT",
-                       source == "latest" ? std::string(none_yet)
-                                          : "session '" + source + "' has no fit (or is unknown)");
+    return api_error(404, ApiError::no_result,
+                     source == "latest" ? std::string(none_yet)
+                                        : "session '" + source + "' has no fit (or is unknown)");
   return StoredResult{std::move(*stored), std::move(session_id)};
 }
 
@@ -34,8 +35,8 @@ std::optional<Reply> DaemonService::request_prior(const json& body, Unit units,
                                                   std::string& source_session) {
   if (!body.is_object() || !body.contains("prior") || body["prior"].is_null()) return std::nullopt;
   if (!body["prior"].is_string())
-    return error_reply(400, "BAD_REQUEST",
-                       "prior must be a session id or \"latest\" (the newest fit)");
+    return api_error(400, ApiError::bad_request,
+                     "prior must be a session id or \"latest\" (the newest fit)");
   auto stored = stored_result(body["prior"].get<std::string>(), "no fit yet to use as the prior");
   if (auto* refused = std::get_if<Reply>(&stored)) return std::move(*refused);
   source_session = std::get<StoredResult>(stored).session_id;

@@ -46,6 +46,15 @@ constexpr EnumName<LogLevel> kLogLevelNames[] = {{LogLevel::error, "error"},
 constexpr int kBaudRates[] = {1200,   2400,   4800,   9600,   19200,  38400,  57600,
                               115200, 230400, 460800, 500000, 576000, 921600, 1000000};
 
+// "expected a standard baud rate: 1200, 2400, ...": every rate of the table, so the message
+// cannot leave out one the parser takes.
+std::string baud_rates_expected() {
+  std::string text = "expected a standard baud rate:";
+  for (const int rate : kBaudRates)
+    text += (rate == kBaudRates[0] ? " " : ", ") + std::to_string(rate);
+  return text;
+}
+
 // The value of --units and --input-units: a unit of the table but unknown.
 protocol::Units unit_value(const std::string& v) {
   const auto units = protocol::parse_units(v);
@@ -89,15 +98,15 @@ const std::vector<DaemonOption>& option_table() {
        same_as<&Options::device>},
       {{{"baud", "N", "115200", "serial speed, bits/s"},
         [](Options& o, const std::string& v) {
-          const long baud = parse_integer(v, 1, 10'000'000, "expected a standard baud rate");
+          const long baud = parse_integer(v, 1, 10'000'000, baud_rates_expected().c_str());
           if (std::find(std::begin(kBaudRates), std::end(kBaudRates), baud) == std::end(kBaudRates))
-            throw std::invalid_argument(
-                "expected a standard baud rate (1200 ... 115200, 230400, 460800, 921600, 1000000)");
+            throw std::invalid_argument(baud_rates_expected());
           o.baud = static_cast<int>(baud);
         }},
        OnReload::restart,
        same_as<&Options::baud>},
-      {{{"format", "F", "auto", "what the bridge sends: auto, binary, ascii or motioncal"},
+      {{{"format", "F", "auto",
+         cli::lasting_text("what the bridge sends: one of " + protocol::format_names())},
         [](Options& o, const std::string& v) {
           if (v == "auto" || v == "automatic") {
             o.format = protocol::Format::automatic;
@@ -109,7 +118,8 @@ const std::vector<DaemonOption>& option_table() {
         }},
        OnReload::restart,
        same_as<&Options::format>},
-      {{{"chip", "C", "hmc5883l", "the magnetometer: hmc5883l or qmc5883l"},
+      {{{"chip", "C", "hmc5883l",
+         cli::lasting_text("the magnetometer: one of " + protocol::chip_names())},
         [](Options& o, const std::string& v) {
           const auto chip = protocol::parse_chip(v);
           if (!chip) throw std::invalid_argument("expected one of " + protocol::chip_names());
@@ -119,12 +129,14 @@ const std::vector<DaemonOption>& option_table() {
        OnReload::restart,
        same_as<&Options::chip>},
       {{{"units", "U", "uT",
-         "unit samples are stored and fitted in: uT, gauss, mG, or counts (binary frames are "
-         "converted by their own gain; MotionCal lines are 0.1 uT, never counts)"},
+         cli::lasting_text("unit samples are stored and fitted in: one of " + unit_names() +
+                           " (binary frames are converted by their own gain; MotionCal lines "
+                           "are 0.1 uT, never counts)")},
         [](Options& o, const std::string& v) { o.units = unit_value(v); }},
        OnReload::restart,
        same_as<&Options::units>},
-      {{{"input-units", "U", "counts", "what ascii lines carry: counts, uT, gauss or mG"},
+      {{{"input-units", "U", "counts",
+         cli::lasting_text("what ascii lines carry: one of " + unit_names())},
         [](Options& o, const std::string& v) { o.input_units = unit_value(v); }},
        OnReload::restart,
        same_as<&Options::input_units>},
@@ -368,6 +380,12 @@ std::optional<OnReload> on_reload_of(const std::string& key) {
   const auto* option = find_option(key);
   if (option == nullptr) return std::nullopt;
   return option->on_reload;
+}
+
+std::optional<std::string> default_of(const std::string& key) {
+  const auto* option = find_option(key);
+  if (option == nullptr) return std::nullopt;
+  return std::string(option->default_text);
 }
 
 std::vector<std::string> config_keys() {

@@ -63,6 +63,10 @@ ConfigChanges config_changes(const Options& running, const Options& fresh);
 // The option table's OnReload of a key; nullopt for no such key.
 std::optional<OnReload> on_reload_of(const std::string& key);
 
+// The option table's default of a key as --help shows it ("" when it has none); nullopt for no
+// such key.
+std::optional<std::string> default_of(const std::string& key);
+
 // The config file's keys (the table's rows a reload reads), in table order.
 std::vector<std::string> config_keys();
 

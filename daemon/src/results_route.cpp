@@ -6,6 +6,7 @@
 #include <chrono>
 #include <string>
 
+#include "api_errors.hpp"
 #include "daemon_service.hpp"
 
 namespace magcal::daemon {
@@ -47,9 +48,9 @@ web::Reply DaemonService::results(const std::optional<std::string>& since) {
     } else if (is_utc_time(*since)) {
       since_time = *since;
     } else {
-      return web::error_reply(400, "BAD_REQUEST",
-                              "since must be a result_seq (an integer >= 0) or a UTC time like "
-                              "2026-12-15T06:00:00Z");
+      return api_error(400, ApiError::bad_request,
+                       "since must be a result_seq (an integer >= 0) or a UTC time like "
+                       "2026-12-15T06:00:00Z");
     }
   }
   std::uint64_t latest_seq = 0;

@@ -199,6 +199,32 @@ std::optional<double> range_gauss(Chip chip, unsigned gain_code) {
   return std::nullopt;
 }
 
+std::vector<unsigned> supported_rates_hz(Chip chip) {
+  std::vector<unsigned> rates;
+  for (unsigned rate_hz = 1; rate_hz <= 255; ++rate_hz)  // the set_rate argument is one byte
+    if (magcal_rate_supported(chip_id(chip), rate_hz)) rates.push_back(rate_hz);
+  return rates;
+}
+
+std::vector<unsigned> supported_gain_codes(Chip chip) {
+  std::vector<unsigned> codes;
+  for (unsigned code = 0; code <= 255; ++code)  // the set_range argument is one byte
+    if (magcal_gain_supported(chip_id(chip), code)) codes.push_back(code);
+  return codes;
+}
+
+std::string supported_rates_text(Chip chip) {
+  std::string text;
+  for (const unsigned rate_hz : supported_rates_hz(chip))
+    text += (text.empty() ? "" : ", ") + std::to_string(rate_hz);
+  return text;
+}
+
+std::string supported_gain_codes_text(Chip chip) {
+  const std::vector<unsigned> codes = supported_gain_codes(chip);
+  return codes.empty() ? "" : std::to_string(codes.front()) + ".." + std::to_string(codes.back());
+}
+
 std::optional<BridgeIdentity> parse_identity(const Ack& ack) {
   if (!ack.ok() || ack.command != MAGCAL_CMD_IDENTIFY ||
       ack.payload_size != MAGCAL_IDENTIFY_PAYLOAD)

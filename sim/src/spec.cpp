@@ -208,14 +208,17 @@ const std::vector<cli::Option<SimSettings>>& sim_option_table() {
   using S = SimSettings;
   using V = const std::string&;
   static const std::vector<cli::Option<S>> table = {
-      {{"format", "F", "binary", "what the bridge sends: binary, ascii or motioncal"},
+      {{"format", "F", "binary",
+        cli::lasting_text("what the bridge sends: one of " +
+                          protocol::format_names({protocol::Format::automatic}))},
        [](S& s, V v) {
          const auto format = protocol::parse_format(v);
          if (!format || *format == protocol::Format::automatic)
            fail("is not one of " + protocol::format_names({protocol::Format::automatic}));
          s.options.format = *format;
        }},
-      {{"chip", "C", "hmc5883l", "the magnetometer: hmc5883l or qmc5883l"},
+      {{"chip", "C", "hmc5883l",
+        cli::lasting_text("the magnetometer: one of " + protocol::chip_names())},
        [](S& s, V v) {
          const auto chip = protocol::parse_chip(v);
          if (!chip) fail("is not one of " + protocol::chip_names());
@@ -223,7 +226,10 @@ const std::vector<cli::Option<SimSettings>>& sim_option_table() {
        }},
       {{"gain", "CODE",
         chip_defaults_text([](const ChipDefaults& d) { return double(d.gain_code); }),
-        "the chip's gain code, sent in binary frames (hmc5883l: CRB GN 0..7; qmc5883l: RNG 0..1)"},
+        cli::lasting_text("the chip's gain code, sent in binary frames (hmc5883l: CRB GN " +
+                          protocol::supported_gain_codes_text(protocol::Chip::hmc5883l) +
+                          "; qmc5883l: RNG " +
+                          protocol::supported_gain_codes_text(protocol::Chip::qmc5883l) + ")")},
        [](S& s, V v) {
          const std::uint64_t code = whole_number(v);
          if (code > 255) fail("is not a gain code 0..255");

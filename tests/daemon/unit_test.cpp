@@ -15,6 +15,7 @@
 #include <sstream>
 #include <thread>
 
+#include "api_errors.hpp"
 #include "daemon_service.hpp"
 #include "log.hpp"
 #include "magcal/fit/fit.hpp"
@@ -85,6 +86,18 @@ TEST(Options, BadFlagsAreNamed) {
   };
   EXPECT_NE(message({"--bogus", "1"}).find("unknown option '--bogus'"), std::string::npos);
   EXPECT_NE(message({"--baud", "12345"}).find("standard baud rate"), std::string::npos);
+  // The message lists the rates the parser takes, each of them (500000 and 576000 too).
+  const std::string bauds = message({"--baud", "7"});
+  const std::string listed = bauds.substr(bauds.find(": ", bauds.find("baud rate")) + 2);
+  std::istringstream rates(listed);
+  int count = 0;
+  for (std::string rate; std::getline(rates, rate, ',');) {
+    if (rate.front() == ' ') rate.erase(0, 1);
+    EXPECT_EQ(parse_options({"--baud", rate}).baud, std::stoi(rate)) << rate;
+    ++count;
+  }
+  EXPECT_EQ(count, 14) << bauds;
+  EXPECT_NE(listed.find("500000, 576000"), std::string::npos) << bauds;
   EXPECT_NE(message({"--listen", "nohost"}).find("HOST:PORT"), std::string::npos);
   EXPECT_NE(message({"--stale-after", "nan"}).find("stale-after"), std::string::npos);
   EXPECT_NE(message({"--device"}).find("needs a value"), std::string::npos);
@@ -192,8 +205,9 @@ TEST(Options, ConfigFileErrorsNameFileAndLine) {
   EXPECT_THROW(parse_options({"--config", (dir.path / "missing.conf").string()}), OptionsError);
 }
 
-TEST(Options, TheReadmesOnReloadColumnIsTheOptionTables) {
-  // daemon/README.md's config table: "| `key` | default | on reload | meaning |".
+TEST(Options, TheReadmesKeysDefaultsAndOnReloadColumnAreTheOptionTables) {
+  // daemon/README.md's config table: "| `key` | `default` | on reload | meaning |", "–" for a
+  // key without a default.
   std::istringstream readme(read_text(MAGCAL_DAEMON_README));
   std::vector<std::string> keys;
   for (std::string line; std::getline(readme, line);) {
@@ -201,8 +215,13 @@ TEST(Options, TheReadmesOnReloadColumnIsTheOptionTables) {
     const auto key_end = line.find("` |");
     const std::string key = line.substr(3, key_end - 3);
     const auto on_reload = on_reload_of(key);
-    if (!on_reload) continue;                                   // another table's row
-    const auto cell_start = line.find(" | ", key_end + 2) + 3;  // after the default
+    if (!on_reload) continue;  // another table's row
+    const auto default_start = key_end + 4;
+    const auto default_end = line.find(" | ", default_start);
+    const std::string default_cell = line.substr(default_start, default_end - default_start);
+    const std::string default_text = default_of(key).value_or("?");
+    EXPECT_EQ(default_cell, default_text.empty() ? "–" : "`" + default_text + "`") << key;
+    const auto cell_start = default_end + 3;  // after the default
     const std::string cell = line.substr(cell_start, line.find(" | ", cell_start) - cell_start);
     EXPECT_EQ(cell, *on_reload == OnReload::applied ? "applied" : "restart") << key;
     keys.push_back(key);
@@ -212,6 +231,33 @@ TEST(Options, TheReadmesOnReloadColumnIsTheOptionTables) {
   std::sort(keys.begin(), keys.end());
   std::sort(table_keys.begin(), table_keys.end());
   EXPECT_EQ(keys, table_keys);
+}
+
+// --help lists the names tables' spellings (chips, formats, units), not a copy typed beside
+// them, and each listed name is taken.
+TEST(Options, HelpListsTheNamesTablesAndEachNameParses) {
+  std::string help;
+  for (const char c : usage_text())  // unwrapped: help wraps long lines under its column
+    if (c != '\n' && (c != ' ' || help.empty() || help.back() != ' ')) help += c;
+  for (const std::string& names :
+       {magcal::protocol::chip_names(), magcal::protocol::format_names(), magcal::unit_names()})
+    EXPECT_NE(help.find("one of " + names), std::string::npos) << names << " in " << help;
+  for (const std::string chip : {"hmc5883l", "qmc5883l"})
+    EXPECT_EQ(std::string(magcal::protocol::to_string(parse_options({"--chip", chip}).chip)), chip);
+  std::istringstream units(magcal::unit_names());
+  for (std::string unit; std::getline(units, unit, ',');) {
+    if (unit.front() == ' ') unit.erase(0, 1);
+    EXPECT_NO_THROW(parse_options({"--units", unit, "--input-units", unit})) << unit;
+  }
+}
+
+// web/API.md names every code of magcald's error table, as `CODE`, where a route answers it.
+TEST(ApiErrors, ApiMdDocumentsEveryErrorCodeOfTheTable) {
+  const std::string api = read_text(MAGCAL_API_MD);
+  ASSERT_FALSE(api.empty());
+  for (const auto& row : kApiErrorNames)
+    EXPECT_NE(api.find(std::string("`") + row.name + "`"), std::string::npos)
+        << row.name << " is not in web/API.md";
 }
 
 TEST(Options, AReloadNamesTheChangedKeysByWhatItDoesWithThem) {

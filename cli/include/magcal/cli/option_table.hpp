@@ -33,6 +33,10 @@ struct OptionText {
   std::string_view help;          // one line: what the option does
 };
 
+// A text built at run time from a names table (e.g. "one of " + chip_names()), kept for the life
+// of the program, since rows hold views: so help lists what the parser takes, not a copy.
+std::string_view lasting_text(std::string text);
+
 // A row of a program's table. `set` stores the value in the program's options; it throws
 // std::invalid_argument with a phrase that completes "--name 'value' ..." (e.g. "is not one of
 // a, b"), or UsageError with a whole message. A flag's setter is called with "".

@@ -120,6 +120,15 @@ class CommandParser {
 // 0.88 .. 8.1 Ga; QMC5883L RNG 2 G, 8 G); nullopt for a code the chip does not have.
 std::optional<double> range_gauss(Chip chip, unsigned gain_code);
 
+// What the chip can be set to, from command.h's tables (magcal_rate_supported,
+// magcal_gain_supported), in increasing order: so no second list of them exists.
+std::vector<unsigned> supported_rates_hz(Chip chip);
+std::vector<unsigned> supported_gain_codes(Chip chip);
+// The same as a message says them: "15, 30, 75, 160"; gain codes as "0..7" (they are
+// contiguous from 0).
+std::string supported_rates_text(Chip chip);
+std::string supported_gain_codes_text(Chip chip);
+
 // identify's answer.
 struct BridgeIdentity {
   unsigned firmware_major = 0, firmware_minor = 0;
