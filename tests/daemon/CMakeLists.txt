@@ -11,7 +11,8 @@ add_executable(daemon_unit_test unit_test.cpp)
 target_link_libraries(daemon_unit_test
   PRIVATE magcald_core magcal_test_files GTest::gtest_main magcal_warnings)
 target_compile_definitions(daemon_unit_test PRIVATE
-  MAGCAL_DAEMON_README="${PROJECT_SOURCE_DIR}/daemon/README.md")
+  MAGCAL_DAEMON_README="${PROJECT_SOURCE_DIR}/daemon/README.md"
+  MAGCAL_API_MD="${PROJECT_SOURCE_DIR}/web/API.md")
 gtest_discover_tests(daemon_unit_test DISCOVERY_TIMEOUT 30)
 
 # The unit's hardening, measured by systemd itself; fails above an exposure of 2.0.
@@ -36,7 +37,8 @@ add_executable(daemon_units_e2e_test units_e2e_test.cpp)
 target_link_libraries(daemon_units_e2e_test PRIVATE magcal_test_support magcal_sim magcal_protocol
   magcal_fit GTest::gtest_main magcal_warnings util)
 # `magcal fit` on the daemon's GET /samples, in each unit.
-target_compile_definitions(daemon_units_e2e_test PRIVATE MAGCAL_PATH="$<TARGET_FILE:magcal>")
+target_compile_definitions(daemon_units_e2e_test PRIVATE MAGCAL_PATH="$<TARGET_FILE:magcal>"
+  MAGCAL_SHIPPED_CONF="${PROJECT_SOURCE_DIR}/systemd/magcald.conf")
 add_dependencies(daemon_units_e2e_test magcal)
 gtest_discover_tests(daemon_units_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 
