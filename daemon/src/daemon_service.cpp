@@ -553,8 +553,9 @@ std::string DaemonService::metrics() {
          acceptance_passed_.load());
   metric("acceptance_failed_total", "counter", "Fits and verifications that failed their limits.",
          acceptance_failed_.load());
-  if (hook_ != nullptr && hook_->configured()) {
-    const ResultHookFigures hook = hook_->figures();
+  const ResultHookFigures hook = hook_ != nullptr ? hook_->figures() : ResultHookFigures{};
+  // Still shown after a reload removed the hook, so the results it left unsent are seen.
+  if (hook_ != nullptr && (hook_->configured() || hook.runs + hook.dropped + hook.unsent > 0)) {
     metric("result_hook_runs_total", "counter", "Runs of the on_result hook.", hook.runs);
     metric("result_hook_failures_total", "counter",
            "on_result runs that failed (non-zero exit, signal, timeout, not started).",
@@ -563,6 +564,9 @@ std::string DaemonService::metrics() {
            hook.timeouts);
     metric("result_hook_dropped_total", "counter", "Results not handed to a hook far behind.",
            hook.dropped);
+    metric("result_hook_unsent_total", "counter",
+           "Results queued or running when magcald stopped or a reload removed the hook.",
+           hook.unsent);
   }
   metric("uptime_seconds", "gauge", "Seconds since start-up.",
          std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count());

@@ -1,9 +1,14 @@
 #include "result_hook.hpp"
 
+#include <fcntl.h>
+#include <poll.h>
 #include <signal.h>
 #include <spawn.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <charconv>
 #include <cstring>
@@ -26,6 +31,50 @@ constexpr std::size_t kMaxQueued = 64;
 
 // The run files' directory in the state dir (removed files only; nothing reads it at load).
 constexpr const char* kRunDirectory = "on-result";
+
+// What one run may put into magcald's log: a hook that prints megabytes must not fill the
+// journal; the first bytes are where a shell's or curl's error message is.
+constexpr std::size_t kOutputLogged = 4096;
+
+// How often the worker looks at the hook while it prints nothing: it needs no SIGCHLD handler,
+// which would be shared with the rest of the daemon, and a stop waits at most this long.
+constexpr int kPollMs = 20;
+
+// Everything a run printed, stdout and stderr in one pipe (so their order is kept): the head is
+// logged, the rest only counted.
+struct HookOutput {
+  std::string head;
+  std::uint64_t cut = 0;  // bytes after the head, read and not logged
+
+  // Reads what is there without blocking; false once every writer has closed the pipe.
+  bool read_from(int fd) {
+    char buffer[65536];
+    while (true) {
+      const ssize_t n = ::read(fd, buffer, sizeof buffer);
+      if (n == 0) return false;
+      if (n < 0) return errno == EINTR || errno == EAGAIN;
+      const std::size_t room = kOutputLogged - std::min(head.size(), kOutputLogged);
+      const std::size_t kept = std::min(room, static_cast<std::size_t>(n));
+      head.append(buffer, kept);
+      cut += static_cast<std::size_t>(n) - kept;
+    }
+  }
+
+  // One log line per line printed, each naming the hook; then how much was cut.
+  void write_to_log(LogLevel level, const std::string& program) const {
+    std::size_t start = 0;
+    while (start < head.size()) {
+      std::size_t end = head.find('\n', start);
+      if (end == std::string::npos) end = head.size();
+      log::write(level, "on_result: " + program + ": " + head.substr(start, end - start));
+      start = end + 1;
+    }
+    if (cut > 0)
+      log::write(level, "on_result: " + program + ": " + std::to_string(cut) +
+                            " more bytes of output not logged (only the first " +
+                            std::to_string(kOutputLogged) + " are)");
+  }
+};
 
 // The result_seq a run file is named for ("17.json" -> 17), or nullopt for any other name.
 std::optional<std::uint64_t> run_file_seq(const std::string& name) {
@@ -93,10 +142,25 @@ ResultHook::~ResultHook() {
   {
     std::lock_guard lock(mutex_);
     stopping_ = true;
-    queue_.clear();
+    drop_queued("magcald stops");
   }
   wake_.notify_all();
   thread_.join();
+}
+
+void ResultHook::drop_queued(const std::string& why) {
+  for (const Run& run : queue_) {
+    ++figures_.unsent;
+    log::warning("on_result: " + (state_dir_ / kRunDirectory / run.name).string() +
+                 " not handed to the hook: " + why +
+                 " (not retried; GET /results?since= serves the result while it is stored)");
+  }
+  queue_.clear();
+}
+
+bool ResultHook::stopping() {
+  std::lock_guard lock(mutex_);
+  return stopping_;
 }
 
 void ResultHook::submit(std::string name, std::string content) {
@@ -123,7 +187,7 @@ void ResultHook::reconfigure(std::vector<std::string> command, std::chrono::mill
   std::lock_guard lock(mutex_);
   command_ = std::move(command);
   timeout_ = timeout;
-  if (command_.empty()) queue_.clear();
+  if (command_.empty()) drop_queued("the reload removed the hook");
 }
 
 bool ResultHook::configured() {
@@ -181,35 +245,92 @@ void ResultHook::spawn_and_wait(const std::filesystem::path& result_file,
     std::lock_guard lock(mutex_);
     ++figures_.failures;
   };
+  int pipe_fds[2];
+  if (::pipe2(pipe_fds, O_CLOEXEC) != 0) {
+    fail("cannot make a pipe for " + command.front() + ": " + std::strerror(errno));
+    return;
+  }
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_adddup2(&actions, pipe_fds[1], STDOUT_FILENO);
+  posix_spawn_file_actions_adddup2(&actions, pipe_fds[1], STDERR_FILENO);
+  posix_spawnattr_t attributes;
+  posix_spawnattr_init(&attributes);
+  // A group of its own, so the kill reaches what the hook started too (a shell's children).
+  posix_spawnattr_setpgroup(&attributes, 0);
+  // magcald ignores SIGPIPE; the hook's pipelines expect the default.
+  sigset_t defaults;
+  sigemptyset(&defaults);
+  sigaddset(&defaults, SIGPIPE);
+  posix_spawnattr_setsigdefault(&attributes, &defaults);
+  posix_spawnattr_setflags(&attributes, POSIX_SPAWN_SETPGROUP | POSIX_SPAWN_SETSIGDEF);
   pid_t pid = -1;
-  if (const int error = posix_spawn(&pid, argv[0], nullptr, nullptr, argv.data(), environ)) {
+  const int error = posix_spawn(&pid, argv[0], &actions, &attributes, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  posix_spawnattr_destroy(&attributes);
+  ::close(pipe_fds[1]);
+  const int output_fd = pipe_fds[0];
+  if (error) {
+    ::close(output_fd);
     fail("cannot run " + command.front() + ": " + std::strerror(error));
     return;
   }
+  ::fcntl(output_fd, F_SETFL, O_NONBLOCK);
+  HookOutput output;
+  bool output_open = true;
+  // Why the worker ended the run, if it did.
+  enum class Killed { no, at_timeout, by_stop, lost };
+  Killed killed = Killed::no;
   const auto deadline = std::chrono::steady_clock::now() + timeout;
   int status = 0;
   while (true) {
     const pid_t done = waitpid(pid, &status, WNOHANG);
     if (done == pid) break;
     if (done < 0 && errno != EINTR) {
-      fail("lost track of the hook: " + std::string(std::strerror(errno)));
+      killed = Killed::lost;  // nothing to kill: its pid may be another process's by now
+      break;
+    }
+    if (stopping()) killed = Killed::by_stop;
+    if (killed == Killed::no && std::chrono::steady_clock::now() >= deadline)
+      killed = Killed::at_timeout;
+    if (killed != Killed::no) {
+      ::kill(-pid, SIGKILL);
+      waitpid(pid, &status, 0);
+      break;
+    }
+    // Reading while it runs: a hook that prints more than the pipe holds would block forever.
+    struct pollfd ready = {output_fd, POLLIN, 0};
+    ::poll(&ready, output_open ? 1 : 0, kPollMs);
+    if (output_open) output_open = output.read_from(output_fd);
+  }
+  // What is left in the pipe; a child the hook left running may hold it open, so no waiting.
+  if (output_open) output.read_from(output_fd);
+  ::close(output_fd);
+  const bool delivered = killed == Killed::no && WIFEXITED(status) && WEXITSTATUS(status) == 0;
+  output.write_to_log(delivered ? LogLevel::info : LogLevel::warning, command.front());
+  switch (killed) {
+    case Killed::no:
+      break;
+    case Killed::lost:
+      fail("lost track of " + command.front() + " for " + result_file.string());
+      return;
+    case Killed::by_stop: {
+      log::warning("on_result: " + command.front() + " killed by the stop of magcald for " +
+                   result_file.string() +
+                   " (not retried; GET /results?since= serves the result while it is stored)");
+      std::lock_guard lock(mutex_);
+      ++figures_.unsent;
       return;
     }
-    if (std::chrono::steady_clock::now() >= deadline) {
-      kill(pid, SIGKILL);
-      waitpid(pid, &status, 0);
+    case Killed::at_timeout: {
       fail(command.front() + " killed after " + std::to_string(timeout.count()) +
            " ms (on_result_timeout) for " + result_file.string());
       std::lock_guard lock(mutex_);
       ++figures_.timeouts;
       return;
     }
-    // The hook's own thread: polling every 20 ms costs nothing and needs no SIGCHLD handler,
-    // which would be shared with the rest of the daemon.
-    struct timespec pause = {0, 20'000'000};
-    nanosleep(&pause, nullptr);
   }
-  if (WIFEXITED(status) && WEXITSTATUS(status) == 0) {
+  if (delivered) {
     log::info("on_result: " + command.front() + " took " + result_file.string());
     return;
   }

@@ -2,9 +2,10 @@
 // arguments, no shell) runs with the path of a file of that one result appended, so a station
 // can push results to its database or MES. Each run gets a file of its own, written just before
 // the run and removed after it: runs queued behind a slow hook still see their own result, not
-// the session's newest. It runs on a thread of its own, one run at a time, killed at its
-// timeout: a slow or hanging hook never holds up collection or an HTTP worker. Failures are
-// logged and counted.
+// the session's newest. It runs on a thread of its own, one run at a time, in a process group
+// of its own that is killed at its timeout and at a stop: a slow or hanging hook never holds up
+// collection, an HTTP worker or a stop. What it prints is read through a pipe and logged up to
+// a bound. Failures are logged and counted.
 #pragma once
 
 #include <chrono>
@@ -26,6 +27,8 @@ struct ResultHookFigures {
   std::uint64_t failures = 0;  // runs that exited non-zero, died by a signal or could not start
   std::uint64_t timeouts = 0;  // runs killed at the timeout (also counted in failures)
   std::uint64_t dropped = 0;   // results not handed on because the queue was full
+  // Results queued or running when magcald stopped or a reload removed the hook (not retried)
+  std::uint64_t unsent = 0;
 };
 
 // Removes the run files a daemon stopped mid-run left in the state dir (at start, hook or not).
@@ -40,7 +43,7 @@ class ResultHook {
   // empty for no hook; `state_dir`: the run files go in its "on-result" directory.
   ResultHook(std::vector<std::string> command, std::chrono::milliseconds timeout,
              std::filesystem::path state_dir);
-  ~ResultHook();  // finishes (or kills at its timeout) the current run, drops the rest
+  ~ResultHook();  // kills the current run's process group, logs and drops the queued runs
   ResultHook(const ResultHook&) = delete;
   ResultHook& operator=(const ResultHook&) = delete;
 
@@ -61,7 +64,11 @@ class ResultHook {
   void worker();
   void run_once(const Run& run, const std::vector<std::string>& command,
                 std::chrono::milliseconds timeout);
-  // `command` on `result_file`; returns once it has exited or been killed at `timeout`.
+  // Logs each queued run as unsent (`why`) and counts it; under mutex_.
+  void drop_queued(const std::string& why);
+  bool stopping();
+  // `command` on `result_file`; returns once it has exited or been killed at `timeout` or by a
+  // stop.
   void spawn_and_wait(const std::filesystem::path& result_file,
                       const std::vector<std::string>& command, std::chrono::milliseconds timeout);
 
