@@ -128,6 +128,16 @@ std::vector<std::string> parse_hook_command(const std::string& text) {
   if (words.empty()) throw std::invalid_argument("expected a program path and its arguments");
   if (words.front().empty() || words.front()[0] != '/')
     throw std::invalid_argument("expected an absolute program path (no shell runs the hook)");
+  const std::string& program = words.front();
+  struct stat info {};
+  if (::stat(program.c_str(), &info) != 0)
+    throw std::invalid_argument("cannot run " + program + ": " + std::strerror(errno));
+  if (!S_ISREG(info.st_mode))
+    throw std::invalid_argument("cannot run " + program + ": not a regular file");
+  // For root, X_OK holds when any execute bit is set, which is also when exec works for root.
+  if (::access(program.c_str(), X_OK) != 0)
+    throw std::invalid_argument("cannot run " + program + ": " + std::strerror(errno) +
+                                " (not executable by uid " + std::to_string(::geteuid()) + ")");
   return words;
 }
 

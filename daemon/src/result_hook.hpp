@@ -85,7 +85,8 @@ class ResultHook {
 
 // Splits a config value into a program and its arguments on spaces and tabs (no quoting: the
 // hook is not a shell command line). Throws std::invalid_argument for an empty value or a
-// program that is not an absolute path.
+// program that is not an absolute path to a regular file this process may execute (checked
+// now, so a start or a reload refuses it rather than the first fit failing).
 std::vector<std::string> parse_hook_command(const std::string& text);
 
 }  // namespace magcal::daemon
