@@ -693,6 +693,197 @@ void start_bridged_verify_run(BridgedVerifyRun& rig, Bridge& calibration, const 
 }
 }  // namespace
 
+namespace {
+// True once `pid` has exited (gone, or a zombie its new parent has yet to reap).
+bool process_gone(pid_t pid) {
+  const std::string stat = read_text("/proc/" + std::to_string(pid) + "/stat");
+  const auto paren = stat.rfind(')');
+  return paren == std::string::npos || stat.compare(paren, 3, ") Z") == 0;
+}
+
+// A hook that starts a child, writes the child's pid to `child_pid` and waits for it: a shell
+// whose children a kill of the shell alone would leave running.
+void write_hook_with_child(const fs::path& hook, const fs::path& child_pid) {
+  write_text(hook, "#!/bin/sh\nsleep 600 &\necho $! > " + child_pid.string() + ".tmp\nmv " +
+                       child_pid.string() + ".tmp " + child_pid.string() + "\nwait\n");
+  fs::permissions(hook, fs::perms::owner_all);
+}
+
+pid_t wait_for_pid_file(const fs::path& file) {
+  if (!wait_until([&] { return fs::exists(file); }, 30s)) return -1;
+  return static_cast<pid_t>(std::stol(read_text(file)));
+}
+}  // namespace
+
+TEST_F(Rig, AStopKillsAHungHookAndItsChildrenAndNamesEachResultLeftUnsentWhichIsNotRetried) {
+  const fs::path hook = dir_.path() / "hang.sh", child = dir_.path() / "child.pid";
+  write_hook_with_child(hook, child);
+  DaemonConfig c;
+  c.args = {"--device",    "sim:rate=500,seed=37", "--config", config().string(), "--on-result",
+            hook.string(), "--on-result-timeout",  "600"};
+  DaemonProcess daemon(c);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  collect(daemon, 1500);
+  for (int i = 0; i < 3; ++i) ASSERT_EQ(daemon.post("/fit").status, 200);
+  const pid_t sleeper = wait_for_pid_file(child);
+  ASSERT_GT(sleeper, 0) << daemon.log_text();
+  daemon.send_signal(SIGTERM);
+  // Far less than the hook's 600 s timeout: the stop does not wait for the hook.
+  const auto status = daemon.wait_exit(60s);
+  ASSERT_TRUE(status.has_value()) << daemon.log_text();
+  EXPECT_EQ(WEXITSTATUS(*status), 0);
+  EXPECT_TRUE(wait_until([&] { return process_gone(sleeper); }, 30s));
+  const fs::path dir = daemon.state_dir() / "on-result";
+  const std::string log = daemon.log_text();
+  EXPECT_NE(
+      log.find(hook.string() + " killed by the stop of magcald for " + (dir / "1.json").string()),
+      std::string::npos)
+      << log;
+  for (const char* name : {"2.json", "3.json"})
+    EXPECT_NE(log.find((dir / name).string() + " not handed to the hook: magcald stops"),
+              std::string::npos)
+        << log;
+  EXPECT_FALSE(fs::exists(dir / "1.json"));
+
+  // Not retried at the next start: the hook runs one result at a time in order, so the first
+  // run after the restart would be for 1.json if the unsent ones were queued again.
+  const fs::path seen = dir_.path() / "seen.txt";
+  write_text(hook, "#!/bin/sh\necho \"$1\" >> " + seen.string() + "\n");
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  ASSERT_EQ(daemon.post("/fit").status, 200);
+  ASSERT_TRUE(
+      wait_until([&] { return daemon.log_text().find(" took ") != std::string::npos; }, 30s))
+      << daemon.log_text();
+  EXPECT_EQ(read_text(seen), (dir / "4.json").string() + "\n");
+}
+
+TEST_F(Rig, AHookKilledAtItsTimeoutTakesTheProcessesItStartedWithIt) {
+  const fs::path hook = dir_.path() / "hang.sh", child = dir_.path() / "child.pid";
+  write_hook_with_child(hook, child);
+  DaemonConfig c;
+  c.args = {"--device",    "sim:rate=500,seed=38", "--config", config().string(), "--on-result",
+            hook.string(), "--on-result-timeout",  "1"};
+  DaemonProcess daemon(c);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  collect(daemon, 1500);
+  ASSERT_EQ(daemon.post("/fit").status, 200);
+  const pid_t sleeper = wait_for_pid_file(child);
+  ASSERT_GT(sleeper, 0) << daemon.log_text();
+  ASSERT_TRUE(wait_until(
+      [&] { return metric_value(daemon, "magcal_result_hook_timeouts_total") == 1; }, 30s))
+      << daemon.log_text();
+  EXPECT_TRUE(wait_until([&] { return process_gone(sleeper); }, 30s));
+  if (!process_gone(sleeper)) ::kill(sleeper, SIGKILL);
+}
+
+TEST_F(Rig, AHooksOutputIsLoggedUpToABoundEachLineNamingTheHookAndTheRestCounted) {
+  // 1 MB, far more than a pipe holds: a worker that stopped reading would leave the hook
+  // blocked until its timeout, and the run would never be taken.
+  const fs::path hook = dir_.path() / "loud.sh";
+  write_text(hook,
+             "#!/bin/sh\necho 'pushing to the MES' >&2\nhead -c 1000000 /dev/zero | tr '\\0' x\n");
+  fs::permissions(hook, fs::perms::owner_all);
+  DaemonConfig c;
+  c.args = {"--device",        "sim:rate=500,seed=39", "--config",
+            config().string(), "--on-result",          hook.string()};
+  DaemonProcess daemon(c);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+  collect(daemon, 1500);
+  ASSERT_EQ(daemon.post("/fit").status, 200);
+  const std::string took = hook.string() + " took ";
+  ASSERT_TRUE(wait_until([&] { return daemon.log_text().find(took) != std::string::npos; }, 60s))
+      << daemon.log_text().substr(0, 2000);
+  const std::string log = daemon.log_text();
+  EXPECT_NE(log.find("<6>on_result: " + hook.string() + ": pushing to the MES\n"),
+            std::string::npos)
+      << log.substr(0, 2000);
+  EXPECT_NE(log.find("<6>on_result: " + hook.string() + ": xxxx"), std::string::npos);
+  // 19 + 1000000 bytes printed, 4096 of them logged.
+  EXPECT_NE(log.find(hook.string() + ": 995923 more bytes of output not logged (only the first "
+                                     "4096 are)"),
+            std::string::npos)
+      << log.substr(0, 2000);
+  EXPECT_LT(log.size(), 64u * 1024u);
+}
+
+TEST_F(Rig, AHookProgramThatIsMissingOrNotExecutableIsRefusedAtStartUp) {
+  const fs::path plain = dir_.path() / "plain.sh";
+  write_text(plain, "#!/bin/sh\nexit 0\n");
+  fs::permissions(plain, fs::perms(0644));  // no x bit: exec fails even for root
+  struct Case {
+    std::string program;
+    std::string message;
+  };
+  const std::vector<Case> cases = {
+      {(dir_.path() / "no-such-hook").string(), "No such file or directory"},
+      {plain.string(), "Permission denied (not executable by uid "},
+      {dir_.path().string(), "not a regular file"},
+  };
+  for (const Case& k : cases) {
+    SCOPED_TRACE(k.program);
+    DaemonConfig c;
+    c.args = {"--device", "sim", "--on-result", k.program + " --station=3"};
+    DaemonProcess daemon(c);
+    daemon.start();
+    const auto status = daemon.wait_exit(30s);
+    ASSERT_TRUE(status.has_value()) << daemon.log_text();
+    EXPECT_EQ(WEXITSTATUS(*status), 2);
+    EXPECT_NE(daemon.log_text().find("cannot run " + k.program + ": " + k.message),
+              std::string::npos)
+        << daemon.log_text();
+  }
+}
+
+TEST_F(Rig, AHookOnlyRootMayExecuteIsRefusedToAnUnprivilegedDaemon) {
+  if (::geteuid() != 0) GTEST_SKIP() << "needs root to make a file only root may execute";
+  // Root may exec a file with any x bit (access(X_OK) says so too); nobody may not run this one.
+  const fs::path hook = dir_.path() / "root-only.sh";
+  write_text(hook, "#!/bin/sh\nexit 0\n");
+  fs::permissions(hook, fs::perms(0700));
+  fs::permissions(dir_.path(), fs::perms(0755));
+  DaemonConfig c;
+  c.command_prefix = kAsNobody;
+  c.args = {"--device", "sim", "--on-result", hook.string()};
+  DaemonProcess daemon(c);
+  daemon.start();
+  const auto status = daemon.wait_exit(30s);
+  ASSERT_TRUE(status.has_value()) << daemon.log_text();
+  EXPECT_EQ(WEXITSTATUS(*status), 2);
+  EXPECT_NE(daemon.log_text().find("cannot run " + hook.string() +
+                                   ": Permission denied (not executable by uid 65534)"),
+            std::string::npos)
+      << daemon.log_text();
+}
+
+TEST_F(Rig, AReloadNamingAMissingHookIsRefusedAndTheOldHookStays) {
+  const fs::path hook = dir_.path() / "hook.sh", seen = dir_.path() / "seen.txt",
+                 missing = dir_.path() / "no-such-hook";
+  write_text(hook, "#!/bin/sh\necho \"$1\" >> " + seen.string() + "\n");
+  fs::permissions(hook, fs::perms::owner_all);
+  write_text(config(), std::string("on-result = ") + hook.string() + "\n" + kRigLimits);
+  auto daemon = rig_daemon("sim:rate=500,seed=40", config());
+  write_text(config(), std::string("on-result = ") + missing.string() + "\n" + kRigLimits);
+  daemon->send_signal(SIGHUP);
+  ASSERT_TRUE(wait_until(
+      [&] { return daemon->log_text().find("reload refused") != std::string::npos; }, 30s))
+      << daemon->log_text();
+  EXPECT_NE(daemon->log_text().find("reload refused, nothing changed: "), std::string::npos);
+  EXPECT_NE(
+      daemon->log_text().find("cannot run " + missing.string() + ": No such file or directory"),
+      std::string::npos)
+      << daemon->log_text();
+  collect(*daemon, 1500);
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  ASSERT_TRUE(
+      wait_until([&] { return daemon->log_text().find(" took ") != std::string::npos; }, 30s))
+      << daemon->log_text();
+  EXPECT_EQ(read_text(seen), (daemon->state_dir() / "on-result" / "1.json").string() + "\n");
+}
+
 // Only the run's own ends (its coverage target, its --timeout) complete a rotation: a session
 // another client stopped is not fitted, exits 1 and, with --until-pass, is turned again; no
 // export is written, and an earlier file at --output is left as it was.
