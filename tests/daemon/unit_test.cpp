@@ -105,7 +105,7 @@ TEST(Options, BadFlagsAreNamed) {
 
 TEST(Options, ConfigFileAppliesAndFlagsOverride) {
   const TempDir dir("magcald-unit");
-  const fs::path file = dir.path / "magcald.conf";
+  const fs::path file = dir.path() / "magcald.conf";
   write_text(file,
              "# comment\n\ndevice = /dev/ttyACM0  # trailing comment\nbaud = 9600\n"
              "chip = qmc5883l\nlisten = 0.0.0.0:8000\n");
@@ -118,7 +118,7 @@ TEST(Options, ConfigFileAppliesAndFlagsOverride) {
 
 TEST(Options, ConfigFileValuesMayBeQuoted) {
   const TempDir dir("magcald-unit");
-  const fs::path file = dir.path / "quoted.conf";
+  const fs::path file = dir.path() / "quoted.conf";
   write_text(file,
              "device = \"/dev/serial/by-id/usb-FTDI x#1\"  # a path with a blank and a '#'\n"
              "units = 'gauss'\nchip = \"qmc5883l\"\n");
@@ -146,7 +146,7 @@ TEST(Options, ConfigFileValuesMayBeQuoted) {
 
 TEST(Options, ConfigFileMayStartWithAUtf8ByteOrderMark) {
   const TempDir dir("magcald-unit");
-  const fs::path file = dir.path / "bom.conf";
+  const fs::path file = dir.path() / "bom.conf";
   write_text(file,
              "\xEF\xBB\xBF"
              "baud = 9600\nchip = qmc5883l\n");
@@ -162,7 +162,7 @@ TEST(Options, ConfigFileMayStartWithAUtf8ByteOrderMark) {
 
 TEST(Options, ConfigFileKeySetTwiceIsRefusedWithBothLines) {
   const TempDir dir("magcald-unit");
-  const fs::path file = dir.path / "twice.conf";
+  const fs::path file = dir.path() / "twice.conf";
   auto message = [&](const std::string& text) {
     write_text(file, text);
     try {
@@ -182,7 +182,7 @@ TEST(Options, ConfigFileKeySetTwiceIsRefusedWithBothLines) {
 
 TEST(Options, ConfigFileErrorsNameFileAndLine) {
   const TempDir dir("magcald-unit");
-  const fs::path file = dir.path / "bad.conf";
+  const fs::path file = dir.path() / "bad.conf";
   write_text(file, "device = sim\n\nbogus = 1\n");
   try {
     parse_options({"--config", file.string()});
@@ -202,7 +202,7 @@ TEST(Options, ConfigFileErrorsNameFileAndLine) {
   }
   write_text(file, "just words\n");
   EXPECT_THROW(parse_options({"--config", file.string()}), OptionsError);
-  EXPECT_THROW(parse_options({"--config", (dir.path / "missing.conf").string()}), OptionsError);
+  EXPECT_THROW(parse_options({"--config", (dir.path() / "missing.conf").string()}), OptionsError);
 }
 
 TEST(Options, TheReadmesKeysDefaultsAndOnReloadColumnAreTheOptionTables) {
@@ -274,7 +274,7 @@ TEST(Options, AReloadNamesTheChangedKeysByWhatItDoesWithThem) {
 
 TEST(Storage, SampleLinesRoundTripExactly) {
   const TempDir dir("magcald-unit");
-  const fs::path file = dir.path / "samples.csv";
+  const fs::path file = dir.path() / "samples.csv";
   storage::SampleLog log;
   ASSERT_FALSE(log.open(file, storage::samples_header("uT")));
   const std::vector<Eigen::Vector3d> samples = {
@@ -294,7 +294,7 @@ TEST(Storage, SampleLinesRoundTripExactly) {
 
 TEST(Storage, TornLastLineIsDroppedAndCounted) {
   const TempDir dir("magcald-unit");
-  const fs::path file = dir.path / "samples.csv";
+  const fs::path file = dir.path() / "samples.csv";
   write_text(file, "x,y,z\n1,2,3\n4,5,6\n7,8");
   const auto loaded = storage::read_samples_csv(file);
   EXPECT_EQ(loaded.samples.size(), 2u);
@@ -308,12 +308,12 @@ TEST(Storage, TornLastLineIsDroppedAndCounted) {
 
 TEST(Storage, AtomicWriteReplacesAndLeavesNoTemp) {
   const TempDir dir("magcald-unit");
-  const fs::path file = dir.path / "session.json";
+  const fs::path file = dir.path() / "session.json";
   ASSERT_FALSE(storage::write_file_atomic(file, "one"));
   ASSERT_FALSE(storage::write_file_atomic(file, "two"));
   EXPECT_EQ(read_text(file), "two");
   EXPECT_FALSE(fs::exists(file.string() + ".tmp"));
-  EXPECT_TRUE(storage::write_file_atomic(dir.path / "no" / "such" / "dir", "x").has_value());
+  EXPECT_TRUE(storage::write_file_atomic(dir.path() / "no" / "such" / "dir", "x").has_value());
 }
 
 TEST(ConvertSamples, AFiniteSampleThatWouldBeInfiniteIsRefusedAndNothingChanges) {
@@ -353,7 +353,7 @@ TEST(UtcTime, FormatsInUtcWhateverTheLocalZone) {
 
 TEST(SessionStore, LimitsStopWithTheirReason) {
   const TempDir dir("magcald-unit");
-  SessionStore store(dir.path);
+  SessionStore store(dir.path());
   store.load();
   StartRequest request;
   request.max_samples = 50;
@@ -364,7 +364,7 @@ TEST(SessionStore, LimitsStopWithTheirReason) {
   EXPECT_EQ(session["state"], "stopped");
   EXPECT_EQ(session["stop_reason"], "max_samples");
   EXPECT_EQ(session["samples"], 50);
-  EXPECT_EQ(storage::read_samples_csv(dir.path / "sessions" / session["id"].get<std::string>() /
+  EXPECT_EQ(storage::read_samples_csv(dir.path() / "sessions" / session["id"].get<std::string>() /
                                       "samples.csv")
                 .samples.size(),
             50u);
@@ -383,19 +383,19 @@ TEST(SessionStore, ReloadRecoversCollectingSessionAndSetsAsideDamage) {
   const TempDir dir("magcald-unit");
   std::string id;
   {
-    SessionStore store(dir.path);
+    SessionStore store(dir.path());
     store.load();
     id = (*store.start({}))["id"];
     store.add_samples(ring(300), magcal::Unit::microtesla, SessionStore::Clock::now());
     store.flush();  // as the 0.5 s tick would; then the process "dies" without stopping
     store.store_result(id, {{"quality", {{"verdict", "good"}}}, {"calibration", {}}}, "good");
   }
-  const fs::path session_dir = dir.path / "sessions" / id;
+  const fs::path session_dir = dir.path() / "sessions" / id;
   // A torn last line, as kill -9 mid-write leaves it, and a damaged latest_result.json.
   std::ofstream(session_dir / "samples.csv", std::ios::app) << "12.5,-3";
-  write_text(dir.path / "latest_result.json", "{\"result\": [tru");
+  write_text(dir.path() / "latest_result.json", "{\"result\": [tru");
 
-  SessionStore reloaded(dir.path);
+  SessionStore reloaded(dir.path());
   reloaded.load();
   const auto session = reloaded.current_session_json();
   EXPECT_EQ(session["id"], id);
@@ -414,7 +414,7 @@ TEST(SessionStore, ReloadRecoversCollectingSessionAndSetsAsideDamage) {
 
   // A garbage session.json does not block start-up: the session is rebuilt from its samples.
   write_text(session_dir / "session.json", "\x01\x02 not json");
-  SessionStore again(dir.path);
+  SessionStore again(dir.path());
   again.load();
   EXPECT_EQ(again.current_session_json()["samples"], 300);
   EXPECT_EQ(again.current_session_json()["stop_reason"], "daemon_restart");
@@ -429,11 +429,11 @@ TEST(SessionStore, ReloadRecoversCollectingSessionAndSetsAsideDamage) {
 TEST(StateDir, LoadRecoversTheNewestCollectingSessionAndKeepsOnlyItsSamples) {
   // Files written by hand, as a crash leaves them, read by StateDir alone (no store, no lock).
   const TempDir dir("magcald-unit");
-  const fs::path older = dir.path / "sessions" / "20260101-100000-7";
-  const fs::path newest = dir.path / "sessions" / "20260101-110000-3";
+  const fs::path older = dir.path() / "sessions" / "20260101-100000-7";
+  const fs::path newest = dir.path() / "sessions" / "20260101-110000-3";
   fs::create_directories(older);
   fs::create_directories(newest);
-  fs::create_directories(dir.path / "sessions" / "not-a-session");
+  fs::create_directories(dir.path() / "sessions" / "not-a-session");
   write_text(older / "session.json",
              R"({"id": "20260101-100000-7", "state": "stopped", "samples": 2,
                  "started_at": "2026-01-01T10:00:00Z", "stop_reason": "requested"})");
@@ -443,7 +443,7 @@ TEST(StateDir, LoadRecoversTheNewestCollectingSessionAndKeepsOnlyItsSamples) {
   // Two good lines, a malformed one and a torn last line.
   write_text(newest / "samples.csv", "x,y,z\n1,2,3\nnot,a,line\n4,5,6\n7,8");
 
-  const StateDir state_dir(dir.path);
+  const StateDir state_dir(dir.path());
   const StateDir::Loaded loaded = state_dir.load();
   EXPECT_TRUE(loaded.errors.empty());
   ASSERT_EQ(loaded.sessions.size(), 2u);  // the odd directory is ignored
@@ -480,9 +480,9 @@ TEST(StateDir, ASessionDirWithNeitherSessionJsonNorSamplesIsSkippedSayingSo) {
   // What a crash leaves of a session whose session.json never reached the disk: its directory,
   // perhaps a verification. The others load; the counter stays above its id.
   const TempDir dir("magcald-unit");
-  const fs::path good = dir.path / "sessions" / "20260101-100000-1";
-  const fs::path bare = dir.path / "sessions" / "20260101-110000-2";
-  const fs::path empty = dir.path / "sessions" / "20260101-120000-3";
+  const fs::path good = dir.path() / "sessions" / "20260101-100000-1";
+  const fs::path bare = dir.path() / "sessions" / "20260101-110000-2";
+  const fs::path empty = dir.path() / "sessions" / "20260101-120000-3";
   fs::create_directories(good);
   fs::create_directories(bare);
   fs::create_directories(empty);
@@ -493,7 +493,7 @@ TEST(StateDir, ASessionDirWithNeitherSessionJsonNorSamplesIsSkippedSayingSo) {
              R"({"result_seq": 4, "verified_at": "2026-01-01T11:00:05Z", "verification": {}})");
 
   ::testing::internal::CaptureStderr();
-  const StateDir::Loaded loaded = StateDir(dir.path).load();
+  const StateDir::Loaded loaded = StateDir(dir.path()).load();
   const std::string log = ::testing::internal::GetCapturedStderr();
   ASSERT_EQ(loaded.sessions.size(), 1u) << log;
   EXPECT_EQ(loaded.sessions[0].session.id, "20260101-100000-1");
@@ -512,7 +512,7 @@ TEST(StateDir, ASessionDirWithNeitherSessionJsonNorSamplesIsSkippedSayingSo) {
 
 TEST(SessionStore, AVerificationWaitsForItsSessionJsonToBeOnDisk) {
   const TempDir dir("magcald-unit");
-  SessionStore store(dir.path);
+  SessionStore store(dir.path());
   store.load();
   // Session ids are the UTC start second and a counter from 1: every id the start may take has
   // a directory where session.json.tmp cannot be made, so session.json never reaches the disk.
@@ -521,10 +521,10 @@ TEST(SessionStore, AVerificationWaitsForItsSessionJsonToBeOnDisk) {
     const std::time_t t = std::chrono::system_clock::to_time_t(now + std::chrono::seconds(second));
     char planted[32];
     std::strftime(planted, sizeof planted, "%Y%m%d-%H%M%S-1", std::gmtime(&t));
-    fs::create_directories(dir.path / "sessions" / planted / "session.json.tmp");
+    fs::create_directories(dir.path() / "sessions" / planted / "session.json.tmp");
   }
   const std::string id = (*store.start({}))["id"];
-  const fs::path session_dir = dir.path / "sessions" / id;
+  const fs::path session_dir = dir.path() / "sessions" / id;
   ASSERT_TRUE(fs::is_directory(session_dir / "session.json.tmp")) << id << " was not planted";
   ASSERT_FALSE(fs::exists(session_dir / "session.json"));
   EXPECT_EQ(store.storage_json()["ok"], false);
@@ -547,7 +547,7 @@ TEST(SessionStore, AVerificationWaitsForItsSessionJsonToBeOnDisk) {
 
 TEST(SessionStore, ConcurrentStartStopLeavesAtMostOneCollectingAndLosesNoSample) {
   const TempDir dir("magcald-unit");
-  SessionStore store(dir.path);
+  SessionStore store(dir.path());
   store.load();
   std::atomic<bool> done{false};
   std::atomic<std::uint64_t> fed{0};
@@ -580,7 +580,7 @@ TEST(SessionStore, ConcurrentStartStopLeavesAtMostOneCollectingAndLosesNoSample)
     collecting += s["state"] == "collecting" ? 1 : 0;
     stored += s["samples"].get<std::uint64_t>();
     // Every sample counted in memory reached the session's file.
-    EXPECT_EQ(storage::read_samples_csv(dir.path / "sessions" / s["id"].get<std::string>() /
+    EXPECT_EQ(storage::read_samples_csv(dir.path() / "sessions" / s["id"].get<std::string>() /
                                         "samples.csv")
                   .samples.size(),
               s["samples"].get<std::uint64_t>());
@@ -594,23 +594,23 @@ TEST(Storage, TornLastLineIsCutFromTheFileSoARestartDoesNotCountItAgain) {
   const TempDir dir("magcald-unit");
   std::string id;
   {
-    SessionStore store(dir.path);
+    SessionStore store(dir.path());
     store.load();
     id = (*store.start({}))["id"];
     store.add_samples(ring(40), magcal::Unit::microtesla, SessionStore::Clock::now());
     store.flush();
   }
-  const fs::path samples = dir.path / "sessions" / id / "samples.csv";
+  const fs::path samples = dir.path() / "sessions" / id / "samples.csv";
   const std::string complete = read_text(samples);
   std::ofstream(samples, std::ios::app) << "12.5,-3";
   {
-    SessionStore reloaded(dir.path);
+    SessionStore reloaded(dir.path());
     reloaded.load();
     EXPECT_EQ(reloaded.storage_json()["torn_lines_dropped"], 1);
     EXPECT_EQ(reloaded.current_session_json()["samples"], 40);
   }
   EXPECT_EQ(read_text(samples), complete);
-  SessionStore again(dir.path);
+  SessionStore again(dir.path());
   again.load();
   EXPECT_EQ(again.storage_json()["torn_lines_dropped"], 0);
   EXPECT_EQ(again.current_session_json()["samples"], 40);
@@ -618,7 +618,7 @@ TEST(Storage, TornLastLineIsCutFromTheFileSoARestartDoesNotCountItAgain) {
 
 TEST(SessionStore, StatusStateAndSessionStateAlwaysAgree) {
   const TempDir dir("magcald-unit");
-  SessionStore store(dir.path);
+  SessionStore store(dir.path());
   store.load();
   std::atomic<bool> done{false};
   std::thread toggler([&] {
@@ -643,8 +643,8 @@ TEST(SessionStore, StatusStateAndSessionStateAlwaysAgree) {
 TEST(SessionStore, SessionsAreOrderedByTheirStartNotByAWrappingCounter) {
   const TempDir dir("magcald-unit");
   const std::string planted = "20200101-000000-18446744073709551614";
-  fs::create_directories(dir.path / "sessions" / planted);
-  write_text(dir.path / "sessions" / planted / "session.json",
+  fs::create_directories(dir.path() / "sessions" / planted);
+  write_text(dir.path() / "sessions" / planted / "session.json",
              nlohmann::json{{"id", planted},
                             {"state", "stopped"},
                             {"started_at", "2020-01-01T00:00:00Z"},
@@ -653,7 +653,7 @@ TEST(SessionStore, SessionsAreOrderedByTheirStartNotByAWrappingCounter) {
                  .dump());
   std::vector<std::string> ids;
   {
-    SessionStore store(dir.path);
+    SessionStore store(dir.path());
     store.load();
     for (int i = 0; i < 3; ++i) {
       ids.push_back((*store.start({}))["id"]);
@@ -665,7 +665,7 @@ TEST(SessionStore, SessionsAreOrderedByTheirStartNotByAWrappingCounter) {
     EXPECT_GE(number, 1u) << id;
     EXPECT_LT(number, 100u) << id << ": the counter followed the planted number";
   }
-  SessionStore reloaded(dir.path);
+  SessionStore reloaded(dir.path());
   reloaded.load();
   EXPECT_EQ(reloaded.current_session_json()["id"], ids.back());
   const auto sessions = reloaded.sessions_json()["sessions"];
@@ -715,7 +715,7 @@ TEST(SampleChunks, ViewsCopyAcrossChunkBoundsAndOutliveGrowthAndClear) {
 TEST(SessionStore, ASessionWithoutMaxSamplesStopsAtTheDefaultLimit) {
   const TempDir dir("magcald-unit");
   {
-    SessionStore store(dir.path);
+    SessionStore store(dir.path());
     store.load();
     const auto session = store.start({});
     ASSERT_TRUE(session);
@@ -723,7 +723,7 @@ TEST(SessionStore, ASessionWithoutMaxSamplesStopsAtTheDefaultLimit) {
     EXPECT_EQ(SessionStore::kDefaultMaxSamples, 5'000'000u);
     store.stop();
   }
-  SessionStore store(dir.path, /*default_max_samples=*/300);
+  SessionStore store(dir.path(), /*default_max_samples=*/300);
   store.load();
   ASSERT_TRUE(store.start({}));
   store.add_samples(ring(200), magcal::Unit::microtesla, SessionStore::Clock::now());
@@ -750,7 +750,7 @@ TEST(SessionStore, ASessionWithoutMaxSamplesStopsAtTheDefaultLimit) {
 // at the same path) stop it with the reason, so no fit ever mixes the two.
 TEST(SessionStore, SamplesOfAnotherUnitStopTheSessionUnmixed) {
   const TempDir dir("magcald-unit");
-  SessionStore store(dir.path);
+  SessionStore store(dir.path());
   store.load();
   StartRequest request;
   request.units = "uT";  // what --units said before the format was known
@@ -765,9 +765,9 @@ TEST(SessionStore, SamplesOfAnotherUnitStopTheSessionUnmixed) {
   EXPECT_EQ(session["samples"], 200);
   EXPECT_EQ(session["units"], "counts");
   const std::string file =
-      read_text(dir.path / "sessions" / session["id"].get<std::string>() / "samples.csv");
+      read_text(dir.path() / "sessions" / session["id"].get<std::string>() / "samples.csv");
   EXPECT_EQ(file.rfind("x_counts,y_counts,z_counts\n", 0), 0u) << file.substr(0, 40);
-  EXPECT_EQ(storage::read_samples_csv(dir.path / "sessions" / session["id"].get<std::string>() /
+  EXPECT_EQ(storage::read_samples_csv(dir.path() / "sessions" / session["id"].get<std::string>() /
                                       "samples.csv")
                 .samples.size(),
             200u);

@@ -83,9 +83,9 @@ TEST(LineStream, EverySourceReadsAFileManyBuffersLongLikeStrtod) {
   const std::vector<Eigen::Vector3d> expected = strtod_samples(text);
   ASSERT_GT(expected.size(), 20000u);  // ~30 bytes a line over five buffers
   const TempDir dir("magcal-input");
-  const fs::path plain = dir.path / "samples.csv";
+  const fs::path plain = dir.path() / "samples.csv";
   write_text(plain, text);
-  const fs::path packed = dir.path / "samples.csv.gz";
+  const fs::path packed = dir.path() / "samples.csv.gz";
   write_gzip(packed, text);
   std::istringstream stream(text);
   const SampleFileOptions options;
@@ -108,7 +108,7 @@ TEST(LineStream, ShortReadsFromAPipeSplitNothingWrongly) {
   const std::string text = "\xEF\xBB\xBF" + varied_file(3 * kMaxLineBytes);
   const std::vector<Eigen::Vector3d> expected = strtod_samples(text.substr(3));
   const TempDir dir("magcal-input");
-  const fs::path fifo = dir.path / "pipe";
+  const fs::path fifo = dir.path() / "pipe";
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
   std::thread writer([&] {
     std::FILE* out = std::fopen(fifo.c_str(), "wb");

@@ -86,7 +86,7 @@ TEST(SampleScan, HandsOnWhatReadSamplePathKeepsInOrderWithItsCounts) {
   const TempDir dir("magcal-scan");
   for (const ScanCase& c : cases) {
     SCOPED_TRACE(c.legend);
-    const fs::path path = dir.path / c.name;
+    const fs::path path = dir.path() / c.name;
     if (path.extension() == ".gz") {
       write_gzip(path, c.text);
     } else {
@@ -126,7 +126,7 @@ TEST(SampleScan, HandsOnWhatReadSamplePathKeepsInOrderWithItsCounts) {
 // both cannot be wrong alike.
 TEST(SampleScan, CountsSamplesSkippedAndIgnoredLines) {
   const TempDir dir("magcal-scan");
-  const fs::path path = dir.path / "mixed.txt";
+  const fs::path path = dir.path() / "mixed.txt";
   write_text(path, "Fs,50\nmx my mz\n1 2 3\n4 abc 6\n7 8 9\nCal1:1,2,3\n");
   const Scanned scanned = scan(path, SampleFileOptions{{}, true});
   EXPECT_EQ(scanned.scan.file.sample_count, 2u);
@@ -166,7 +166,7 @@ TEST(SampleScan, ThrowsTheErrorsReadSamplePathThrows) {
   };
   for (const ErrorCase& c : cases) {
     SCOPED_TRACE(c.legend);
-    const fs::path path = dir.path / c.name;
+    const fs::path path = dir.path() / c.name;
     write_text(path, c.bytes);
     const SampleFileOptions options{c.columns, false};
     const auto read_error = message_of([&] { read_sample_path(path.string(), options); });
@@ -174,7 +174,7 @@ TEST(SampleScan, ThrowsTheErrorsReadSamplePathThrows) {
     ASSERT_TRUE(read_error.has_value());
     EXPECT_EQ(scan_error, read_error);
   }
-  const std::string missing = (dir.path / "missing.txt").string();
+  const std::string missing = (dir.path() / "missing.txt").string();
   const auto scan_error = message_of([&] { scan(missing, {}); });
   ASSERT_TRUE(scan_error.has_value());
   EXPECT_EQ(scan_error, message_of([&] { read_sample_path(missing, {}); }));
@@ -183,7 +183,7 @@ TEST(SampleScan, ThrowsTheErrorsReadSamplePathThrows) {
 
 TEST(SampleScan, LetsThroughWhatTheSinkThrowsAndStopsThere) {
   const TempDir dir("magcal-scan");
-  const fs::path path = dir.path / "long.csv";
+  const fs::path path = dir.path() / "long.csv";
   write_text(path, long_file(3 * kScanChunkSamples));
   std::size_t chunks = 0;
   EXPECT_THROW(scan_sample_path(path.string(), {},
@@ -200,7 +200,7 @@ TEST(SampleScan, TheFilesIdentityStaysUntilTheFileChanges) {
   const TempDir dir("magcal-scan");
   for (const char* name : {"samples.txt", "samples.txt.gz"}) {
     SCOPED_TRACE(name);
-    const fs::path path = dir.path / name;
+    const fs::path path = dir.path() / name;
     const auto write = [&](const std::string& text) {
       if (path.extension() == ".gz") {
         write_gzip(path, text);
@@ -219,7 +219,7 @@ TEST(SampleScan, TheFilesIdentityStaysUntilTheFileChanges) {
     write("1 2 3\n4 5 6\n7 8 9\n");  // rewritten in place: another size and time
     EXPECT_NE(scan(path, {}).scan.opened, first.opened);
 
-    const fs::path other = dir.path / (std::string("other-") + name);
+    const fs::path other = dir.path() / (std::string("other-") + name);
     fs::copy_file(path, other);
     const SampleScan before = scan(path, {}).scan;
     fs::rename(other, path);  // another file at the path: another inode

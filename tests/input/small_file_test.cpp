@@ -34,22 +34,22 @@ struct KindCase {
 
 TEST(SmallFile, TellsEachKindOfPathApart) {
   TempDir dir("magcal-small-file");
-  const fs::path file = dir.path / "file.txt";
+  const fs::path file = dir.path() / "file.txt";
   write_text(file, "twelve bytes");
-  const fs::path fifo = dir.path / "fifo";
+  const fs::path fifo = dir.path() / "fifo";
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
-  const fs::path loop = dir.path / "loop";
+  const fs::path loop = dir.path() / "loop";
   fs::create_symlink(loop, loop);
-  const fs::path link = dir.path / "link";
+  const fs::path link = dir.path() / "link";
   fs::create_symlink(file, link);
   const std::vector<KindCase> cases = {
       {"a regular file, no bound", file, std::nullopt, SmallFileStatus::read, 0, ""},
       {"a regular file at its bound", file, 12, SmallFileStatus::read, 0, ""},
       {"a symlink to one (followed)", link, 12, SmallFileStatus::read, 0, ""},
       {"one byte over the bound", file, 11, SmallFileStatus::too_large, 0, "larger than 11 bytes"},
-      {"missing", dir.path / "absent", 100, SmallFileStatus::missing, ENOENT, "cannot open"},
+      {"missing", dir.path() / "absent", 100, SmallFileStatus::missing, ENOENT, "cannot open"},
       {"below a file", file / "below", 100, SmallFileStatus::missing, ENOTDIR, "cannot open"},
-      {"a directory", dir.path, 100, SmallFileStatus::not_regular, 0, "(a directory)"},
+      {"a directory", dir.path(), 100, SmallFileStatus::not_regular, 0, "(a directory)"},
       {"a FIFO (open does not block)", fifo, 100, SmallFileStatus::not_regular, 0, "(a FIFO)"},
       {"a device", "/dev/null", std::nullopt, SmallFileStatus::not_regular, 0,
        "(a character device)"},
@@ -79,7 +79,7 @@ TEST(SmallFile, TellsEachKindOfPathApart) {
 TEST(SmallFile, AnUnreadableFileIsAnErrorWithItsErrno) {
   ASSERT_NE(::geteuid(), 0U) << "root reads a mode 0000 file: ctest runs this as nobody";
   TempDir dir("magcal-small-file");
-  const fs::path file = dir.path / "secret";
+  const fs::path file = dir.path() / "secret";
   write_text(file, "x");
   fs::permissions(file, fs::perms::none);
   const SmallFileRead read = read_file(file, 100);
@@ -90,12 +90,12 @@ TEST(SmallFile, AnUnreadableFileIsAnErrorWithItsErrno) {
 
 TEST(SmallFile, TheThrowingFormStopsOnAnythingButARead) {
   TempDir dir("magcal-small-file");
-  const fs::path file = dir.path / "file.txt";
+  const fs::path file = dir.path() / "file.txt";
   write_text(file, "abc");
   EXPECT_EQ(read_small_file(file, 3).text, "abc");
   EXPECT_THROW(read_small_file(file, 2), SmallFileError);
-  EXPECT_THROW(read_small_file(dir.path / "absent", 100), SmallFileError);
-  EXPECT_THROW(read_small_file(dir.path, 100), SmallFileError);
+  EXPECT_THROW(read_small_file(dir.path() / "absent", 100), SmallFileError);
+  EXPECT_THROW(read_small_file(dir.path(), 100), SmallFileError);
 }
 
 }  // namespace

@@ -77,7 +77,7 @@ std::string pass_error(const FileSamples& source, Collect& visitor) {
 // counts the rest: what the fit is handed matches what it was told.
 TEST(FileSamples, DroppedSamplesAreLeftOutOfEveryPass) {
   const TempDir dir("magcal-file-samples");
-  const fs::path path = dir.path / "samples.csv";
+  const fs::path path = dir.path() / "samples.csv";
   write_text(path, sample_lines(kManyChunks));
   const input::SampleFile read = input::read_sample_path(path.string(), {});
   FileSamples source(path.string(), {});
@@ -97,9 +97,9 @@ TEST(FileSamples, DroppedSamplesAreLeftOutOfEveryPass) {
 TEST(FileSamples, EveryPassHandsOnTheSamplesReadSamplePathKeeps) {
   const TempDir dir("magcal-file-samples");
   const std::string text = sample_lines(kManyChunks) + "1,abc,3\n";  // one bad line, skipped
-  const fs::path plain = dir.path / "samples.csv";
+  const fs::path plain = dir.path() / "samples.csv";
   write_text(plain, text);
-  const fs::path packed = dir.path / "samples.csv.gz";
+  const fs::path packed = dir.path() / "samples.csv.gz";
   write_gzip(packed, text);
   const input::SampleFileOptions options{{}, true};
   for (const fs::path& path : {plain, packed}) {
@@ -122,7 +122,7 @@ TEST(FileSamples, EveryPassHandsOnTheSamplesReadSamplePathKeeps) {
 
 TEST(FileSamples, APipeIsRefusedBeforeItIsRead) {
   const TempDir dir("magcal-file-samples");
-  const fs::path fifo = dir.path / "samples.fifo";
+  const fs::path fifo = dir.path() / "samples.fifo";
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
   try {
     FileSamples source(fifo.string(), {});  // would block in open() were it read
@@ -135,10 +135,10 @@ TEST(FileSamples, APipeIsRefusedBeforeItIsRead) {
 
 TEST(FileSamples, TheFirstReadThrowsWhatReadSamplePathThrows) {
   const TempDir dir("magcal-file-samples");
-  const fs::path path = dir.path / "junk.txt";
+  const fs::path path = dir.path() / "junk.txt";
   write_text(path, "1 2 3\n4 abc 6\n");
   EXPECT_THROW(FileSamples(path.string(), {}), input::SampleFileError);
-  EXPECT_THROW(FileSamples((dir.path / "missing.txt").string(), {}), input::SampleFileError);
+  EXPECT_THROW(FileSamples((dir.path() / "missing.txt").string(), {}), input::SampleFileError);
 }
 
 // Each way a file can differ at the next pass, done after a first good pass.
@@ -162,7 +162,7 @@ TEST(FileSamples, AFileChangedBetweenPassesIsAnInputErrorNamingIt) {
   const TempDir dir("magcal-file-samples");
   for (const ChangeCase& c : cases) {
     SCOPED_TRACE(c.legend);
-    const fs::path path = dir.path / "samples.csv";
+    const fs::path path = dir.path() / "samples.csv";
     write_text(path, sample_lines(kManyChunks));
     const FileSamples source(path.string(), {});
     Collect first;
@@ -179,7 +179,7 @@ TEST(FileSamples, AFileChangedBetweenPassesIsAnInputErrorNamingIt) {
 // or hand the fit more samples than size().
 TEST(FileSamples, AFileAppendedToDuringAPassIsAnInputError) {
   const TempDir dir("magcal-file-samples");
-  const fs::path path = dir.path / "samples.csv";
+  const fs::path path = dir.path() / "samples.csv";
   write_text(path, sample_lines(kManyChunks));
   const FileSamples source(path.string(), {});
   Collect a_few;
@@ -201,7 +201,7 @@ TEST(FileSamples, AFileAppendedToDuringAPassIsAnInputError) {
 
 TEST(FileSamples, WhatTheVisitorThrowsGoesThrough) {
   const TempDir dir("magcal-file-samples");
-  const fs::path path = dir.path / "samples.csv";
+  const fs::path path = dir.path() / "samples.csv";
   write_text(path, sample_lines(kManyChunks));
   const FileSamples source(path.string(), {});
   Collect visitor;

@@ -25,10 +25,12 @@
 #include <nlohmann/json.hpp>
 
 #include "magcal/report/report.hpp"
+#include "temp_dir.hpp"
 #include "text_files.hpp"
 
 namespace {
 
+using magcal::testing::TempDir;
 using nlohmann::json;
 namespace fs = std::filesystem;
 
@@ -86,13 +88,6 @@ std::string shell_quote(const std::string& text) {
 
 class FitCommand : public ::testing::Test {
  protected:
-  void SetUp() override {
-    std::string pattern = (fs::temp_directory_path() / "magcal-fit-test-XXXXXX").string();
-    ASSERT_NE(mkdtemp(pattern.data()), nullptr);
-    dir_ = pattern;
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-
   fs::path write_file(const std::string& name, const std::string& text) {
     const fs::path path = dir_ / name;
     std::ofstream(path) << text;
@@ -122,7 +117,8 @@ class FitCommand : public ::testing::Test {
     return result;
   }
 
-  fs::path dir_;
+  TempDir temp_{"magcal-fit-test"};
+  const fs::path& dir_ = temp_.path();
 };
 
 const std::string kBazhin = std::string(MAGCAL_TESTDATA_DIR) + "/bazhin-ellipsoid/mag_out.txt";

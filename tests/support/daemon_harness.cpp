@@ -41,20 +41,6 @@ std::string read_file(const fs::path& path) {
 
 }  // namespace
 
-TempDir::TempDir(const std::string& prefix) {
-  const char* base = std::getenv("TMPDIR");
-  std::string pattern = std::string(base != nullptr ? base : "/tmp") + "/" + prefix + "-XXXXXX";
-  std::vector<char> buffer(pattern.begin(), pattern.end());
-  buffer.push_back('\0');
-  if (mkdtemp(buffer.data()) == nullptr) throw_errno("mkdtemp " + pattern);
-  path_ = buffer.data();
-}
-
-TempDir::~TempDir() {
-  std::error_code ignored;
-  fs::remove_all(path_, ignored);
-}
-
 PtyPair::PtyPair() {
   if (openpty(&master_fd_, &slave_fd_, nullptr, nullptr, nullptr) != 0) throw_errno("openpty");
   for (int fd : {master_fd_, slave_fd_}) {

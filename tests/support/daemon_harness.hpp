@@ -1,5 +1,5 @@
 // A small harness for end-to-end tests of magcald: real processes, real ptys, real HTTP.
-//   TempDir        a directory under $TMPDIR removed with everything in it
+//   TempDir        (temp_dir.hpp) a directory under $TMPDIR removed with everything in it
 //   PtyPair        a pseudo-tty in raw mode; the slave path is the "device", the master the bridge
 //   DaemonProcess  fork/exec magcald with a temp state dir and a free port, wait for /health,
 //                  signals, kill -9, its stderr in a file, its fd count, RSS and CPU time
@@ -21,22 +21,12 @@
 
 #include <nlohmann/json.hpp>
 
+#include "temp_dir.hpp"
+
 namespace magcal::testing {
 
 // Path of the magcald binary under test (compiled in by CMake).
 std::filesystem::path magcald_path();
-
-class TempDir {
- public:
-  explicit TempDir(const std::string& prefix = "magcal-test");
-  ~TempDir();
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-  const std::filesystem::path& path() const { return path_; }
-
- private:
-  std::filesystem::path path_;
-};
 
 // A pseudo-tty pair, both ends raw. Closing the master is what a pulled USB cable looks like
 // to the reader of the slave (read() fails with EIO).
