@@ -35,10 +35,64 @@ std::unique_ptr<DaemonProcess> start_daemon(std::vector<std::string> args) {
   return daemon;
 }
 
+// A bridge played by the test on a pty: it answers identify (and only that), so the self-test
+// times out into a 504; a text device has no commands at all (501).
+class PlayedBridge {
+ public:
+  // Reads what magcald wrote to the slave; answers identify, keeps the rest unanswered.
+  void serve(PtyPair& pty, std::uint8_t gain_code, int wait_ms = 0) {
+    struct pollfd ready {};
+    ready.fd = pty.master_fd();
+    ready.events = POLLIN;
+    while (::poll(&ready, 1, wait_ms) == 1 && (ready.revents & POLLIN) != 0) {
+      std::uint8_t buffer[256];
+      const ssize_t n = ::read(pty.master_fd(), buffer, sizeof buffer);
+      if (n <= 0) return;
+      std::vector<magcal::protocol::CommandFrame> frames;
+      parser_.feed(buffer, static_cast<std::size_t>(n), frames);
+      for (const auto& frame : frames) {
+        ++commands_seen_;
+        if (frame.command != MAGCAL_CMD_IDENTIFY) continue;
+        const std::uint8_t payload[MAGCAL_IDENTIFY_PAYLOAD] = {
+            1, 0, MAGCAL_CHIP_HMC5883L, 'H', '4', '3', 75, gain_code, 1};
+        std::vector<std::uint8_t> ack(MAGCAL_ACK_MAX_SIZE);
+        ack.resize(magcal_ack_encode(ack.data(), frame.sequence, frame.command, MAGCAL_ACK_OK,
+                                     payload, sizeof payload));
+        pty.write(ack);
+      }
+    }
+  }
+  // One HMC5883L frame with x, y, z counts at `gain_code`.
+  void frame(PtyPair& pty, std::uint8_t gain_code, std::int16_t x, std::int16_t y, std::int16_t z) {
+    std::uint8_t registers[6];
+    magcal_pack_registers(registers, MAGCAL_CHIP_HMC5883L, x, y, z);
+    std::vector<std::uint8_t> bytes(MAGCAL_FRAME_SIZE);
+    magcal_frame_encode(bytes.data(), sequence_++, MAGCAL_CHIP_HMC5883L, gain_code, registers);
+    pty.write(bytes);
+  }
+  unsigned commands_seen() const { return commands_seen_; }
+
+ private:
+  magcal::protocol::CommandParser parser_;
+  unsigned commands_seen_ = 0;
+  std::uint16_t sequence_ = 0;
+};
+
 // The simulator's identify answer shows in /status once the connect-time identify came back.
 bool bridge_known(const DaemonProcess& daemon) {
   const json status = daemon.status();
   return status.is_object() && status["device"]["bridge"].is_object();
+}
+
+// Plays `bridge` on `pty` until the daemon's connect-time identify was answered and shows in
+// /status: the played bridge answers only while the test reads the pty.
+bool serve_until_known(PtyPair& pty, const DaemonProcess& daemon, PlayedBridge& bridge) {
+  return wait_until(
+      [&] {
+        bridge.serve(pty, 1);
+        return bridge_known(daemon);
+      },
+      20s);
 }
 
 // Reads what magcald writes to the device until a command frame came: the port is open (its
@@ -296,59 +350,11 @@ TEST(DeviceApi, AnAsciiDeviceHasNoBridgeInStatusAndNoBadLinesFromTheProbe) {
   EXPECT_EQ(reply.json()["error"]["message"], status["device"]["commands_unavailable"]);
 }
 
-// A bridge played by the test on a pty: it answers identify (and only that), so the self-test
-// times out into a 504; a text device has no commands at all (501).
-class PlayedBridge {
- public:
-  // Reads what magcald wrote to the slave; answers identify, keeps the rest unanswered.
-  void serve(PtyPair& pty, std::uint8_t gain_code, int wait_ms = 0) {
-    struct pollfd ready {};
-    ready.fd = pty.master_fd();
-    ready.events = POLLIN;
-    while (::poll(&ready, 1, wait_ms) == 1 && (ready.revents & POLLIN) != 0) {
-      std::uint8_t buffer[256];
-      const ssize_t n = ::read(pty.master_fd(), buffer, sizeof buffer);
-      if (n <= 0) return;
-      std::vector<magcal::protocol::CommandFrame> frames;
-      parser_.feed(buffer, static_cast<std::size_t>(n), frames);
-      for (const auto& frame : frames) {
-        ++commands_seen_;
-        if (frame.command != MAGCAL_CMD_IDENTIFY) continue;
-        const std::uint8_t payload[MAGCAL_IDENTIFY_PAYLOAD] = {
-            1, 0, MAGCAL_CHIP_HMC5883L, 'H', '4', '3', 75, gain_code, 1};
-        std::vector<std::uint8_t> ack(MAGCAL_ACK_MAX_SIZE);
-        ack.resize(magcal_ack_encode(ack.data(), frame.sequence, frame.command, MAGCAL_ACK_OK,
-                                     payload, sizeof payload));
-        pty.write(ack);
-      }
-    }
-  }
-  // One HMC5883L frame with x, y, z counts at `gain_code`.
-  void frame(PtyPair& pty, std::uint8_t gain_code, std::int16_t x, std::int16_t y, std::int16_t z) {
-    std::uint8_t registers[6];
-    magcal_pack_registers(registers, MAGCAL_CHIP_HMC5883L, x, y, z);
-    std::vector<std::uint8_t> bytes(MAGCAL_FRAME_SIZE);
-    magcal_frame_encode(bytes.data(), sequence_++, MAGCAL_CHIP_HMC5883L, gain_code, registers);
-    pty.write(bytes);
-  }
-  unsigned commands_seen() const { return commands_seen_; }
-
- private:
-  magcal::protocol::CommandParser parser_;
-  unsigned commands_seen_ = 0;
-  std::uint16_t sequence_ = 0;
-};
-
 TEST(DeviceApi, ABridgeThatDoesNotAnswerTheSelfTestGives504AndAGainChangeIsRecorded) {
   PtyPair pty;
   auto daemon = start_daemon({"--device", pty.slave_path(), "--format", "binary"});
   PlayedBridge bridge;
-  ASSERT_TRUE(wait_until(
-      [&] {
-        bridge.serve(pty, 1);
-        return bridge_known(*daemon);
-      },
-      20s));
+  ASSERT_TRUE(serve_until_known(pty, *daemon, bridge));
   ASSERT_EQ(daemon->post("/start", "{}").status, 201);
   // 10 readings at gain 1 (1090 LSB/G), then 10 of the same field at gain 5 (390 LSB/G).
   for (int i = 0; i < 10; ++i) bridge.frame(pty, 1, 1090, 0, -545);
@@ -411,12 +417,7 @@ TEST(DeviceApi, ConcurrentCommandsNeverOverrunTheBridgesReceiveBuffer) {
   PtyPair pty;
   auto daemon = start_daemon({"--device", pty.slave_path(), "--format", "binary"});
   PlayedBridge identifying;
-  ASSERT_TRUE(wait_until(
-      [&] {
-        identifying.serve(pty, 1);
-        return bridge_known(*daemon);
-      },
-      20s));
+  ASSERT_TRUE(serve_until_known(pty, *daemon, identifying));
   std::vector<std::future<HttpResult>> clients;
   for (unsigned i = 0; i < kClients; ++i)
     clients.push_back(std::async(std::launch::async, [&] { return daemon->get("/device"); }));
