@@ -22,6 +22,7 @@
 #include "magcal/protocol/decoder.hpp"
 #include "magcal/sim/simulator.hpp"
 #include "process.hpp"
+#include "temp_dir.hpp"
 
 namespace magcal::testing {
 namespace {
@@ -36,19 +37,22 @@ struct Sent {
   bool intact;
 };
 
+// What one `magcal decode` run left: its exit status, its stdout as text and as samples, and
+// the counters it writes to stderr.
+struct Decoded {
+  int status = -1;
+  std::string out;
+  std::vector<std::array<double, 3>> samples;
+  std::string counters;
+};
+
 class SimProcess : public ::testing::Test {
  protected:
-  void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = fs::temp_directory_path() /
-           ("magcal-sim-test-" + std::to_string(::getpid()) + "-" + info->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-  std::string path(const char* name) const { return (dir_ / name).string(); }
+  std::string path(const char* name) const { return (dir_.path() / name).string(); }
+  // Runs `magcal decode ARGS...` (stdin from `stdin_path` when given) and reads what it printed.
+  Decoded decode(const std::vector<std::string>& args, const std::string& stdin_path = "") const;
 
-  fs::path dir_;
+  TempDir dir_{"magcal-sim-test"};
 };
 
 std::string read_text(const std::string& path) {
@@ -75,6 +79,22 @@ std::vector<std::array<double, 3>> read_decoded(const std::string& path) {
   std::istringstream in(read_text(path));
   std::array<double, 3> v{};
   while (in >> v[0] >> v[1] >> v[2]) decoded.push_back(v);
+  return decoded;
+}
+
+Decoded SimProcess::decode(const std::vector<std::string>& args,
+                           const std::string& stdin_path) const {
+  std::vector<std::string> argv = {kMagcal, "decode"};
+  argv.insert(argv.end(), args.begin(), args.end());
+  SpawnOptions io;
+  io.stdin_path = stdin_path;
+  io.stdout_path = path("decoded.txt");
+  io.stderr_path = path("counters.json");
+  Decoded decoded;
+  decoded.status = run(argv, io);
+  decoded.out = read_text(path("decoded.txt"));
+  decoded.samples = read_decoded(path("decoded.txt"));
+  decoded.counters = read_text(path("counters.json"));
   return decoded;
 }
 
@@ -110,17 +130,14 @@ TEST_F(SimProcess, FaultyBinaryStreamDecodesOnlyIntactFrames) {
   EXPECT_LT(intact, 20000u);  // the faults happened
   for (const char* format : {"binary", "auto"}) {
     SCOPED_TRACE(format);
-    SpawnOptions io;
-    io.stdout_path = path("decoded.txt");
-    io.stderr_path = path("counters.json");
-    ASSERT_EQ(run({kMagcal, "decode", "--format", format, path("capture.bin")}, io), 0);
-    const auto decoded = read_decoded(path("decoded.txt"));
-    const std::size_t matched = check_against_sent(decoded, sent);
+    const Decoded d = decode({"--format", format, path("capture.bin")});
+    ASSERT_EQ(d.status, 0) << d.counters;
+    const std::size_t matched = check_against_sent(d.samples, sent);
     EXPECT_GE(static_cast<double>(matched), 0.95 * static_cast<double>(intact));
-    const std::string counters = read_text(path("counters.json"));
-    EXPECT_NE(counters.find("\"format\": \"binary\""), std::string::npos) << counters;
-    EXPECT_NE(counters.find("\"frames_ok\": " + std::to_string(decoded.size())), std::string::npos)
-        << counters;
+    EXPECT_NE(d.counters.find("\"format\": \"binary\""), std::string::npos) << d.counters;
+    EXPECT_NE(d.counters.find("\"frames_ok\": " + std::to_string(d.samples.size())),
+              std::string::npos)
+        << d.counters;
   }
 }
 
@@ -138,25 +155,19 @@ TEST_F(SimProcess, DecodeCountsTheFrameTheEndOfACaptureCutOff) {
   }
   for (const char* format : {"binary", "auto"}) {
     SCOPED_TRACE(format);
-    SpawnOptions io;
-    io.stdout_path = path("decoded.txt");
-    io.stderr_path = path("counters.json");
-    ASSERT_EQ(run({kMagcal, "decode", "--format", format, path("cut.bin")}, io), 0);
-    const std::string counters = read_text(path("counters.json"));
-    EXPECT_NE(counters.find("\"frames_ok\": 10,"), std::string::npos) << counters;
-    EXPECT_NE(counters.find("\"truncated_bytes\": 8}"), std::string::npos) << counters;
+    const Decoded d = decode({"--format", format, path("cut.bin")});
+    ASSERT_EQ(d.status, 0) << d.counters;
+    EXPECT_NE(d.counters.find("\"frames_ok\": 10,"), std::string::npos) << d.counters;
+    EXPECT_NE(d.counters.find("\"truncated_bytes\": 8}"), std::string::npos) << d.counters;
   }
   // An unterminated last text line is held the same way.
   {
     std::ofstream text(path("lines.txt"));
     text << "1 2 3\n4 5";
   }
-  SpawnOptions io;
-  io.stdout_path = path("decoded.txt");
-  io.stderr_path = path("counters.json");
-  ASSERT_EQ(run({kMagcal, "decode", "--format", "ascii", path("lines.txt")}, io), 0);
-  const std::string counters = read_text(path("counters.json"));
-  EXPECT_NE(counters.find("\"truncated_bytes\": 3}"), std::string::npos) << counters;
+  const Decoded d = decode({"--format", "ascii", path("lines.txt")});
+  ASSERT_EQ(d.status, 0) << d.counters;
+  EXPECT_NE(d.counters.find("\"truncated_bytes\": 3}"), std::string::npos) << d.counters;
 }
 
 // ascii lines come out as sent; MotionCal's integers of 0.1 uT come out in uT, each the double
@@ -170,12 +181,10 @@ TEST_F(SimProcess, TextStreamsDecodeExactly) {
               0);
     const auto sent = read_sent(path("sent.txt"));
     ASSERT_EQ(sent.size(), 3000u);
-    SpawnOptions io;
-    io.stdin_path = path("capture.txt");  // through stdin ("-") this time
-    io.stdout_path = path("decoded.txt");
-    io.stderr_path = path("counters.json");
-    ASSERT_EQ(run({kMagcal, "decode", "--format", format, "-"}, io), 0);
-    const auto decoded = read_decoded(path("decoded.txt"));
+    // Through stdin ("-") this time.
+    const Decoded d = decode({"--format", format, "-"}, path("capture.txt"));
+    ASSERT_EQ(d.status, 0) << d.counters;
+    const auto& decoded = d.samples;
     ASSERT_EQ(decoded.size(), sent.size());
     for (std::size_t i = 0; i < sent.size(); ++i) {
       ASSERT_TRUE(sent[i].intact);
@@ -184,10 +193,9 @@ TEST_F(SimProcess, TextStreamsDecodeExactly) {
         for (double& v : expected) v /= 10;
       ASSERT_EQ(decoded[i], expected) << i;
     }
-    const std::string counters = read_text(path("counters.json"));
-    EXPECT_NE(counters.find(motioncal ? "\"units\": \"uT\"" : "\"units\": \"counts\""),
+    EXPECT_NE(d.counters.find(motioncal ? "\"units\": \"uT\"" : "\"units\": \"counts\""),
               std::string::npos)
-        << counters;
+        << d.counters;
   }
 }
 
@@ -247,17 +255,15 @@ TEST_F(SimProcess, DecodedBinaryFramesInUtPrintToAThousandthOfAMicrotesla) {
   ASSERT_EQ(run({kSim, "--rate", "0", "--count", "500", "--seed", "7", "--output",
                  path("capture.bin"), "--samples-out", path("sent.txt")}),
             0);
-  SpawnOptions io;
-  io.stdout_path = path("counts.txt");
-  io.stderr_path = path("counters.json");
-  ASSERT_EQ(run({kMagcal, "decode", path("capture.bin")}, io), 0);
-  io.stdout_path = path("ut.txt");
-  ASSERT_EQ(run({kMagcal, "decode", "--units", "uT", path("capture.bin")}, io), 0);
-  const auto counts = read_decoded(path("counts.txt"));
-  const auto ut = read_decoded(path("ut.txt"));
+  const Decoded in_counts = decode({path("capture.bin")});
+  ASSERT_EQ(in_counts.status, 0) << in_counts.counters;
+  const Decoded in_ut = decode({"--units", "uT", path("capture.bin")});
+  ASSERT_EQ(in_ut.status, 0) << in_ut.counters;
+  const auto& counts = in_counts.samples;
+  const auto& ut = in_ut.samples;
   ASSERT_EQ(counts.size(), ut.size());
   ASSERT_GT(counts.size(), 0u);
-  const std::string text = read_text(path("ut.txt"));
+  const std::string& text = in_ut.out;
   // The simulator's default HMC5883L gain: 1090 LSB/gauss, 100 uT per gauss.
   constexpr double kUtPerCount = 100.0 / 1090;
   for (std::size_t i = 0; i < counts.size(); ++i)
@@ -344,21 +350,16 @@ TEST_F(SimProcess, DecodeOfAPtyWhoseWriterClosedEndsAsAtEndOfFile) {
                           sim_io);
   const std::string slave = read_first_line(sim.stdout_pipe);
   ASSERT_EQ(slave.rfind("/dev/pts/", 0), 0u) << slave;
-  SpawnOptions io;
-  io.stdout_path = path("decoded.txt");
-  io.stderr_path = path("counters.json");
-  EXPECT_EQ(run({kMagcal, "decode", "--format", "binary", slave}, io), 0)
-      << read_text(path("counters.json"));
+  const Decoded d = decode({"--format", "binary", slave});
+  EXPECT_EQ(d.status, 0) << d.counters;
   ::close(sim.stdout_pipe);
   ASSERT_EQ(wait_for(sim), 0);
   const auto sent = read_sent(path("sent.txt"));
   ASSERT_EQ(sent.size(), 300u);
-  const auto decoded = read_decoded(path("decoded.txt"));
-  EXPECT_EQ(decoded.size(), 300u);
-  EXPECT_EQ(check_against_sent(decoded, sent), decoded.size());
-  const std::string counters = read_text(path("counters.json"));
-  EXPECT_EQ(counters.find("Input/output error"), std::string::npos) << counters;
-  EXPECT_NE(counters.find("\"frames_ok\": 300"), std::string::npos) << counters;
+  EXPECT_EQ(d.samples.size(), 300u);
+  EXPECT_EQ(check_against_sent(d.samples, sent), d.samples.size());
+  EXPECT_EQ(d.counters.find("Input/output error"), std::string::npos) << d.counters;
+  EXPECT_NE(d.counters.find("\"frames_ok\": 300"), std::string::npos) << d.counters;
 }
 
 TEST_F(SimProcess, SigtermStopsCleanlyAndSamplesMatchWhatWasWritten) {
@@ -375,11 +376,9 @@ TEST_F(SimProcess, SigtermStopsCleanlyAndSamplesMatchWhatWasWritten) {
   ASSERT_EQ(wait_for(sim, std::chrono::seconds(10)), 0);
   const auto sent = read_sent(path("sent.txt"));
   EXPECT_GT(sent.size(), 0u);
-  SpawnOptions io;
-  io.stdout_path = path("decoded.txt");
-  io.stderr_path = path("counters.json");
-  ASSERT_EQ(run({kMagcal, "decode", "--format", "ascii", path("capture.txt")}, io), 0);
-  EXPECT_EQ(read_decoded(path("decoded.txt")).size(), sent.size());
+  const Decoded d = decode({"--format", "ascii", path("capture.txt")});
+  ASSERT_EQ(d.status, 0) << d.counters;
+  EXPECT_EQ(d.samples.size(), sent.size());
 }
 
 TEST_F(SimProcess, OutputToATtySetsItRawAndDeliversEveryFrame) {
