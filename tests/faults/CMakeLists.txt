@@ -18,7 +18,7 @@ endfunction()
 # A few seconds each.
 magcal_fault_test(magcal_fault_tests
   device_faults_test.cpp corrupt_state_test.cpp storage_faults_test.cpp
-  hostile_state_test.cpp)
+  hostile_state_test.cpp harness_children_test.cpp)
 gtest_discover_tests(magcal_fault_tests DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 # 100 replugs and 20 kill -9 rounds: 15-60 s each.
 magcal_fault_test(magcal_fault_slow_tests replug_test.cpp kill9_test.cpp)

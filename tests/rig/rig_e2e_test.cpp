@@ -631,9 +631,6 @@ TEST_F(Rig, AHookThatIsNotAnAbsolutePathIsRefusedAtStartUp) {
 }
 
 namespace {
-constexpr uid_t kNobody = 65534;
-const std::vector<std::string> kAsNobody = {"/usr/bin/setpriv", "--reuid=65534", "--regid=65534",
-                                            "--clear-groups"};
 
 // Waits until the daemon collects a session other than those in `seen`; its id, "" on timeout
 // (not the id last polled, which may be one of `seen`).

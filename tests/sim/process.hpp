@@ -1,10 +1,10 @@
-// Runs a real program for the process tests: posix_spawn with optional stdin/stdout/stderr
-// files or a stdout pipe, and a bounded wait.
+// Runs a real program for the process tests: fork/exec with optional stdin/stdout/stderr files
+// or a stdout pipe, and a bounded wait. Not posix_spawn: the child must set its parent-death
+// signal between fork and exec (child_process.hpp).
 #pragma once
 
 #include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -13,6 +13,8 @@
 #include <string>
 #include <thread>
 #include <vector>
+
+#include "child_process.hpp"
 
 extern char** environ;
 
@@ -28,33 +30,42 @@ struct SpawnOptions {
   bool stdout_to_pipe = false;
 };
 
+namespace detail {
+// In the child: opens `path` onto `fd` (async-signal-safe calls only); exits 127 if it cannot.
+inline void redirect(int fd, const char* path, int flags) {
+  const int opened = ::open(path, flags, 0644);
+  if (opened < 0 || ::dup2(opened, fd) < 0) ::_exit(127);
+  ::close(opened);
+}
+}  // namespace detail
+
 inline Child spawn(const std::vector<std::string>& argv, const SpawnOptions& options = {}) {
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  int pipe_fds[2] = {-1, -1};
-  if (!options.stdin_path.empty()) {
-    posix_spawn_file_actions_addopen(&actions, 0, options.stdin_path.c_str(), O_RDONLY, 0);
-  }
-  if (options.stdout_to_pipe) {
-    if (::pipe(pipe_fds) != 0) throw std::runtime_error("pipe failed");
-    posix_spawn_file_actions_adddup2(&actions, pipe_fds[1], 1);
-    posix_spawn_file_actions_addclose(&actions, pipe_fds[0]);
-    posix_spawn_file_actions_addclose(&actions, pipe_fds[1]);
-  } else if (!options.stdout_path.empty()) {
-    posix_spawn_file_actions_addopen(&actions, 1, options.stdout_path.c_str(),
-                                     O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  }
-  if (!options.stderr_path.empty()) {
-    posix_spawn_file_actions_addopen(&actions, 2, options.stderr_path.c_str(),
-                                     O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  }
+  // Everything the child needs is built before fork: the child of a threaded test may only call
+  // async-signal-safe functions, and allocation is not one.
   std::vector<char*> args;
   for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
   args.push_back(nullptr);
+  int pipe_fds[2] = {-1, -1};
+  if (options.stdout_to_pipe && ::pipe2(pipe_fds, O_CLOEXEC) != 0)
+    throw std::runtime_error("pipe failed");
+  require_main_thread("spawn " + argv.at(0));
+  const pid_t parent = ::getpid();
   Child child;
-  const int rc = posix_spawn(&child.pid, args[0], &actions, nullptr, args.data(), environ);
-  posix_spawn_file_actions_destroy(&actions);
-  if (rc != 0) throw std::runtime_error("cannot start " + argv[0]);
+  child.pid = ::fork();
+  if (child.pid == 0) {
+    die_with_parent(parent);
+    if (!options.stdin_path.empty()) detail::redirect(0, options.stdin_path.c_str(), O_RDONLY);
+    if (options.stdout_to_pipe) {
+      if (::dup2(pipe_fds[1], 1) < 0) ::_exit(127);
+    } else if (!options.stdout_path.empty()) {
+      detail::redirect(1, options.stdout_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC);
+    }
+    if (!options.stderr_path.empty())
+      detail::redirect(2, options.stderr_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC);
+    ::execve(args[0], args.data(), environ);
+    ::_exit(127);
+  }
+  if (child.pid < 0) throw std::runtime_error("cannot start " + argv[0]);
   if (options.stdout_to_pipe) {
     ::close(pipe_fds[1]);
     child.stdout_pipe = pipe_fds[0];

@@ -1,5 +1,7 @@
 #include "daemon_harness.hpp"
 
+#include "child_process.hpp"
+
 #include <fcntl.h>
 #include <pty.h>
 #include <signal.h>
@@ -157,9 +159,12 @@ void DaemonProcess::start() {
   const std::string log = log_path().string();
   std::vector<std::string> env = config_.env;
 
+  require_main_thread("DaemonProcess::start");
+  const pid_t parent = getpid();
   const pid_t child = fork();
   if (child < 0) throw_errno("fork");
   if (child == 0) {
+    die_with_parent(parent);
     const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
     if (fd >= 0) {
       dup2(fd, STDOUT_FILENO);

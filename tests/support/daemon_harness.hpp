@@ -21,6 +21,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "child_process.hpp"
 #include "temp_dir.hpp"
 
 namespace magcal::testing {
@@ -88,8 +89,8 @@ struct DaemonConfig {
   bool add_state_dir = true;     // pass --state-dir
   bool add_listen = true;        // pass --listen 127.0.0.1:0 (the port is read from the log)
   std::vector<std::string> env;  // extra "NAME=value" entries
-  // Run magcald through this command (e.g. {"/usr/bin/setpriv", "--reuid=65534", ...}); it must
-  // exec magcald in the same process, so pid() and signals still reach the daemon.
+  // Run magcald through this command (e.g. kAsNobody); it must exec magcald in the same process,
+  // so pid() and signals still reach the daemon, and keep the parent-death signal.
   std::vector<std::string> command_prefix;
 };
 

@@ -26,10 +26,6 @@ using nlohmann::json;
 
 namespace {
 
-constexpr uid_t kNobody = 65534;
-const std::vector<std::string> kAsNobody = {"/usr/bin/setpriv", "--reuid=65534", "--regid=65534",
-                                            "--clear-groups"};
-
 std::string device_error(const DaemonProcess& daemon) {
   const json status = daemon.status();
   if (!status.is_object() || !status["device"]["error"].is_string()) return {};
