@@ -1,5 +1,5 @@
 // A small harness for end-to-end tests of magcald: real processes, real ptys, real HTTP.
-//   TempDir        a directory under $TMPDIR removed with everything in it
+//   TempDir        (temp_dir.hpp) a directory under $TMPDIR removed with everything in it
 //   PtyPair        a pseudo-tty in raw mode; the slave path is the "device", the master the bridge
 //   DaemonProcess  fork/exec magcald with a temp state dir and a free port, wait for /health,
 //                  signals, kill -9, its stderr in a file, its fd count, RSS and CPU time
@@ -21,22 +21,13 @@
 
 #include <nlohmann/json.hpp>
 
+#include "child_process.hpp"
+#include "temp_dir.hpp"
+
 namespace magcal::testing {
 
 // Path of the magcald binary under test (compiled in by CMake).
 std::filesystem::path magcald_path();
-
-class TempDir {
- public:
-  explicit TempDir(const std::string& prefix = "magcal-test");
-  ~TempDir();
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-  const std::filesystem::path& path() const { return path_; }
-
- private:
-  std::filesystem::path path_;
-};
 
 // A pseudo-tty pair, both ends raw. Closing the master is what a pulled USB cable looks like
 // to the reader of the slave (read() fails with EIO).
@@ -98,8 +89,8 @@ struct DaemonConfig {
   bool add_state_dir = true;     // pass --state-dir
   bool add_listen = true;        // pass --listen 127.0.0.1:0 (the port is read from the log)
   std::vector<std::string> env;  // extra "NAME=value" entries
-  // Run magcald through this command (e.g. {"/usr/bin/setpriv", "--reuid=65534", ...}); it must
-  // exec magcald in the same process, so pid() and signals still reach the daemon.
+  // Run magcald through this command (e.g. kAsNobody); it must exec magcald in the same process,
+  // so pid() and signals still reach the daemon, and keep the parent-death signal.
   std::vector<std::string> command_prefix;
 };
 
