@@ -20,6 +20,13 @@ magcal_fault_test(magcal_fault_tests
   device_faults_test.cpp corrupt_state_test.cpp storage_faults_test.cpp
   hostile_state_test.cpp harness_children_test.cpp)
 gtest_discover_tests(magcal_fault_tests DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
+# The child test process HarnessChildren.DieWithAKilledTestProcess kills; not a ctest test.
+add_executable(magcal_harness_child harness_child.cpp)
+target_link_libraries(magcal_harness_child PRIVATE magcal_test_support magcal_sim
+  magcal_protocol GTest::gtest Threads::Threads magcal_warnings)
+add_dependencies(magcal_fault_tests magcal_harness_child)
+target_compile_definitions(magcal_fault_tests PRIVATE
+  MAGCAL_HARNESS_CHILD="$<TARGET_FILE:magcal_harness_child>")
 # 100 replugs and 20 kill -9 rounds: 15-60 s each.
 magcal_fault_test(magcal_fault_slow_tests replug_test.cpp kill9_test.cpp)
 gtest_discover_tests(magcal_fault_slow_tests DISCOVERY_TIMEOUT 30

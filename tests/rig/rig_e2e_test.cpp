@@ -691,13 +691,6 @@ void start_bridged_verify_run(BridgedVerifyRun& rig, Bridge& calibration, const 
 }  // namespace
 
 namespace {
-// True once `pid` has exited (gone, or a zombie its new parent has yet to reap).
-bool process_gone(pid_t pid) {
-  const std::string stat = read_text("/proc/" + std::to_string(pid) + "/stat");
-  const auto paren = stat.rfind(')');
-  return paren == std::string::npos || stat.compare(paren, 3, ") Z") == 0;
-}
-
 // A hook that starts a child, writes the child's pid to `child_pid` and waits for it: a shell
 // whose children a kill of the shell alone would leave running.
 void write_hook_with_child(const fs::path& hook, const fs::path& child_pid) {
