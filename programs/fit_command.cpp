@@ -256,9 +256,12 @@ std::optional<report::Driver> export_chip(const FitCommandOptions& options,
   } else if (chip_is_guess(file.chip_source)) {
     std::fprintf(stderr,
                  "magcal fit: %s: warning: the %s export is written in the %s driver's frame, a "
-                 "guess: the file's chip is magcald's default, neither identified by the device "
-                 "nor named by --chip (\"# chip: %s (%s)\"); give --driver, one of %s\n",
+                 "guess: the file's chip %s (\"# chip: %s (%s)\"); give --driver, one of %s\n",
                  name.c_str(), report::to_string(options.format), report::to_string(*chip),
+                 file.chip_source == ChipSource::unrecorded
+                     ? "may be magcald's default: its session was saved by an older magcald, which "
+                       "did not record whether --chip named it"
+                     : "is magcald's default, neither identified by the device nor named by --chip",
                  report::to_string(*chip), to_string(file.chip_source),
                  report::driver_names().c_str());
   }

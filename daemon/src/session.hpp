@@ -81,8 +81,8 @@ class Session {
   // start (device_identity_json; "hmc5883l"...; "uT"...). Null/empty for sessions saved before.
   nlohmann::json bridge;
   std::string chip, units;
-  // Who named `chip`: the device, --chip, or nobody (its default); nullopt for sessions saved
-  // before it was kept.
+  // Who named `chip`: the device, --chip, or nobody (its default); "unrecorded" for a session
+  // saved before "default" was written (recorded_chip_source), nullopt for one without a chip.
   std::optional<ChipSource> chip_source;
 
   std::uint64_t sample_count = 0;  // authoritative (old sessions release their samples)

@@ -17,10 +17,10 @@ namespace {
 // Unwritten sample bytes kept for a broken disk before giving up on the file (~2 M samples).
 constexpr std::size_t kMaxPendingBytes = 64u << 20;
 
-// Who named a session's chip, for its /samples line and its results. One saved before the source
-// was kept reads as "configured", what its /samples line said then.
-ChipSource recorded_chip_source(const Session& s) {
-  return s.chip_source.value_or(ChipSource::configured);
+// Who named a session's chip, for its /samples line and its results. The loader gives every
+// session with a chip one (StateDir, recorded_chip_source); a session with none has no chip.
+ChipSource chip_source_of(const Session& s) {
+  return s.chip_source.value_or(ChipSource::unrecorded);
 }
 
 }  // namespace
@@ -160,7 +160,7 @@ std::optional<SessionStore::SyncJob> SessionStore::take_sync_job_locked(Stored& 
   }
   if (s.version != s.saved_version || job.open_files || job.rewrite) {
     json saved = s.to_json();
-    saved["format_version"] = 1;
+    saved["format_version"] = StateDir::kSessionFormat;
     job.session_file = saved.dump(2) + "\n";
     job.version = s.version;
   }
@@ -414,7 +414,7 @@ std::optional<FitSnapshot> SessionStore::copy_samples(std::size_t from, std::siz
     std::lock_guard lock(mutex_);
     const Stored* s = current_locked();
     if (s == nullptr) return std::nullopt;
-    snapshot = FitSnapshot{s->id, {}, s->chip, s->units, recorded_chip_source(*s)};
+    snapshot = FitSnapshot{s->id, {}, s->chip, s->units, chip_source_of(*s)};
     view = s->samples.view(from, to);  // chunk pointers only: the copy is made unlocked
   }
   snapshot.samples = view.copy();
@@ -425,7 +425,7 @@ std::optional<SessionStore::SampleExtent> SessionStore::sample_extent() {
   std::lock_guard lock(mutex_);
   const Stored* s = current_locked();
   if (s == nullptr) return std::nullopt;
-  return SampleExtent{s->id, s->samples.size(), s->chip, recorded_chip_source(*s), s->units};
+  return SampleExtent{s->id, s->samples.size(), s->chip, chip_source_of(*s), s->units};
 }
 
 std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
@@ -439,7 +439,7 @@ std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
       if (error != nullptr) *error = "no session '" + id + "'";
       return std::nullopt;
     }
-    snapshot = FitSnapshot{id, {}, s->chip, s->units, recorded_chip_source(*s)};
+    snapshot = FitSnapshot{id, {}, s->chip, s->units, chip_source_of(*s)};
     if (s == current_locked()) {
       snapshot.samples = s->samples.view(0, SIZE_MAX).copy();
       return snapshot;

@@ -55,8 +55,7 @@ struct FitSnapshot {
   std::string session_id;
   std::vector<Eigen::Vector3d> samples;  // in `units`
   std::string chip, units;  // the session's, from its start; empty for sessions older than that
-  ChipSource chip_source =
-      ChipSource::configured;  // who named `chip` (an older session: configured)
+  ChipSource chip_source = ChipSource::unrecorded;  // who named `chip` (magcal/chip_source.hpp)
 
   // The unit `samples` are in: the recorded one (a restart under another --units keeps it), or
   // `device`, the device's, for a session older than that record.
@@ -127,8 +126,7 @@ class SessionStore {
     std::string session_id;
     std::size_t samples = 0;
     std::string chip;  // the samples' chip at the session's start, empty for older sessions
-    ChipSource chip_source =
-        ChipSource::configured;  // who named `chip` (an older session: configured)
+    ChipSource chip_source = ChipSource::unrecorded;  // who named `chip` (magcal/chip_source.hpp)
     std::string units;  // the unit the session's samples are stored in, empty for older ones
   };
   std::optional<SampleExtent> sample_extent();

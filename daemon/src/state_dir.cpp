@@ -38,6 +38,17 @@ std::optional<SystemClock::time_point> parse_iso8601(const std::string& text) {
   return SystemClock::from_time_t(timegm(&parts));
 }
 
+// Whether a session.json's writer told magcald's default chip from --chip ("default" from
+// "configured"): format_version 2 says so; a version 1 file with "result_acceptance" was written
+// after it too (that key came later than the third chip source).
+bool tells_default_chip(const json& saved) {
+  const auto version = saved.find("format_version");
+  if (version != saved.end() && version->is_number_unsigned() &&
+      version->get<std::uint64_t>() >= StateDir::kSessionFormatChipDefault)
+    return true;
+  return saved.contains("result_acceptance");
+}
+
 // Session ids are "YYYYMMDD-HHMMSS-N" (UTC start time, then a counter that only grows). The
 // counter only keeps ids unique; sessions are ordered by their recorded start time.
 // A number at or above this is not taken for the counter (a planted or hand-made directory
@@ -249,7 +260,9 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
     s.rate_hz = optional_field<double>(saved, "rate_hz").value_or(0);
     if (saved.contains("bridge") && saved["bridge"].is_object()) s.bridge = saved["bridge"];
     s.chip = string_field(saved, "chip");
-    s.chip_source = parse_chip_source(string_field(saved, "chip_source"));
+    if (!s.chip.empty())
+      s.chip_source =
+          recorded_chip_source(string_field(saved, "chip_source"), tells_default_chip(saved));
     s.units = string_field(saved, "units");
     s.sample_count = optional_field<std::uint64_t>(saved, "samples").value_or(0);
     if (saved.contains("coverage") && saved["coverage"].is_object()) {

@@ -49,6 +49,10 @@ class StateDir {
   static constexpr const char* kResultFile = "result.json";
   static constexpr const char* kVerificationFile = "verification.json";
   static constexpr const char* kSelfTestFile = "selftest.json";
+  // session.json's "format_version", as written; from version 2 on, its "chip_source" tells
+  // magcald's default chip ("default") from --chip's ("configured").
+  static constexpr std::uint64_t kSessionFormat = 2;
+  static constexpr std::uint64_t kSessionFormatChipDefault = 2;
 
   explicit StateDir(std::filesystem::path root) : root_(std::move(root)) {}
 

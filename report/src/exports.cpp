@@ -199,6 +199,9 @@ std::string chip_source_note(const json& result, bool frame_from_chip) {
       return " (identified by the device)";
     case ChipSource::configured:
       return " (configured: the device did not identify it)";
+    case ChipSource::unrecorded:
+      return std::string(" (configured or default: not recorded") +
+             (frame_from_chip ? "; the frame may be wrong)" : ")");
     case ChipSource::fallback:
       return std::string(" (default: the device did not identify it") +
              (frame_from_chip ? "; the frame may be wrong)" : ")");

@@ -533,35 +533,113 @@ TEST(DaemonUnits, TheStoredSamplesFileNamesItsUnitAndOldFilesStillLoad) {
   EXPECT_EQ(read_text(file), text);
 }
 
-// Sessions saved by an older magcald still load and read as they did: "configured" stays
-// configured (that release wrote it for the default chip too: it cannot be told now), and one
-// saved before chip_source was kept has it null and its /samples line "(configured)", as then.
-TEST(DaemonUnits, OldSessionsChipSourceReadsAsItDidThen) {
+namespace {
+
+// `count` uT rows on a sphere of 50 uT off centre, a spiral over it: enough for a fit.
+std::string sphere_rows_ut(int count) {
+  std::string text;
+  for (int i = 0; i < count; ++i) {
+    const double u = -1 + 2.0 * (i + 0.5) / count;
+    const double phi = 2.39996 * i;  // golden angle, radians
+    const double s = std::sqrt(1 - u * u);
+    text += std::to_string(50 * s * std::cos(phi) + 10) + "," +
+            std::to_string(50 * s * std::sin(phi) - 5) + "," + std::to_string(50 * u + 3) + "\n";
+  }
+  return text;
+}
+
+}  // namespace
+
+// Before "default" existed magcald wrote "configured" for its default chip too, and before that
+// no chip_source at all: such a session reads as "unrecorded", a chip that may be the default,
+// and warns as the default does (its /samples line, its result, its px4 export, `magcal fit` of
+// the download). A file written since (format_version 2, or a version 1 file with
+// result_acceptance, a later key) keeps its exact value; "device" and "default" were always
+// exact. The first case is session.json as the writer before the three-way value wrote it.
+TEST(DaemonUnits, AnOldSessionsConfiguredChipReadsAsMaybeTheDefault) {
+  const std::string old_keys =
+      R"("label": null, "state": "stopped", "started_at": "2026-12-01T12:00:00Z",
+         "stopped_at": "2026-12-01T12:01:00Z", "samples": 600, "rate_hz": 10.0,
+         "stop_reason": "requested", "coverage": {"fraction": 0.0, "regions_total": 100,
+         "regions_hit": 0, "hit": ")" +
+      std::string(100, '0') + R"("}, "has_result": false, "max_samples": 5000000,
+         "duration_s": null, "auto_stop_coverage": null, "bridge": null, "chip": "hmc5883l",
+         "units": "uT")";
   const struct {
-    const char* saved;  // session.json's chip_source member, or none
-    json shown;         // /sessions/<id>'s chip_source
-  } cases[] = {{R"(, "chip_source": "configured")", "configured"}, {"", nullptr}};
+    std::string saved;  // session.json's members after id and the old writer's keys
+    const char* shown;  // /sessions/<id>'s chip_source, after loading it
+  } cases[] = {
+      {R"(, "chip_source": "configured", "format_version": 1)", "unrecorded"},
+      {R"(, "format_version": 1)", "unrecorded"},
+      {R"(, "chip_source": "configured", "result_acceptance": null, "format_version": 1)",
+       "configured"},
+      {R"(, "chip_source": "configured", "result_acceptance": null, "format_version": 2)",
+       "configured"},
+      {R"(, "chip_source": "default", "format_version": 1)", "default"},
+      {R"(, "chip_source": "device", "format_version": 1)", "device"},
+  };
   for (const auto& c : cases) {
     SCOPED_TRACE(c.saved);
     TempDir state("magcal-units-old-chip");
     const std::string id = "20261201-120000-1";
     const auto dir = state.path() / "sessions" / id;
     std::filesystem::create_directories(dir);
-    write_text(dir / "session.json",
-               std::string(R"({"id": "20261201-120000-1", "state": "stopped", "samples": 3,
-                   "units": "uT", "chip": "hmc5883l", "started_at": "2026-12-01T12:00:00Z",
-                   "stop_reason": "requested")") +
-                   c.saved + "}");
-    write_text(dir / "samples.csv", "x_uT,y_uT,z_uT\n1,2,3\n4,5,6\n7,8,9\n");
+    write_text(dir / "session.json", R"({"id": ")" + id + R"(", )" + old_keys + c.saved + "}\n");
+    write_text(dir / "samples.csv", "x_uT,y_uT,z_uT\n" + sphere_rows_ut(600));
     PtyPair pty;  // a device that sends nothing
     DaemonConfig config;
     config.args = {"--device", pty.slave_path()};
     config.state_dir = state.path();
-    DaemonProcess daemon(config);
-    start_healthy(daemon);
-    EXPECT_EQ(daemon.get("/sessions/" + id).json()["chip_source"], c.shown);
-    EXPECT_EQ(daemon.get("/samples").body,
-              "# chip: hmc5883l (configured)\nx_uT,y_uT,z_uT\n1,2,3\n4,5,6\n7,8,9\n");
+    auto daemon = std::make_unique<DaemonProcess>(config);
+    start_healthy(*daemon);
+    EXPECT_EQ(daemon->get("/sessions/" + id).json()["chip_source"], c.shown);
+    const auto samples = daemon->get("/samples");
+    ASSERT_EQ(samples.status, 200);
+    const std::string suffix =
+        std::string(c.shown) == "device" ? "" : std::string(" (") + c.shown + ")";
+    EXPECT_EQ(samples.body.substr(0, samples.body.find('\n')), "# chip: hmc5883l" + suffix);
+    const bool maybe_default = std::string(c.shown) == "unrecorded";
+    if (maybe_default) {
+      const auto fitted = daemon->post("/fit");
+      ASSERT_EQ(fitted.status, 200) << fitted.body;
+      EXPECT_EQ(fitted.json()["chip_source"], "unrecorded");
+      const auto own = daemon->get("/sessions/" + id + "/result?format=px4");
+      ASSERT_EQ(own.status, 200) << own.body;
+      EXPECT_NE(own.body.find("\n# chip: hmc5883l (configured or default: not recorded; the frame "
+                              "may be wrong)\n"),
+                std::string::npos)
+          << own.body;
+      // Rewritten by this magcald (the fit), the session stays unrecorded across a restart.
+      daemon->send_signal(SIGTERM);
+      const auto status = daemon->wait_exit(10s);
+      ASSERT_TRUE(status);
+      ASSERT_EQ(exit_code(*status), 0) << daemon->log_text();
+      const json rewritten = json::parse(read_text(dir / "session.json"));
+      EXPECT_EQ(rewritten["format_version"], 2);
+      EXPECT_EQ(rewritten["chip_source"], "unrecorded");
+      daemon = std::make_unique<DaemonProcess>(config);
+      start_healthy(*daemon);
+      EXPECT_EQ(daemon->get("/sessions/" + id).json()["chip_source"], "unrecorded");
+    }
+    // `magcal fit` of the download warns as for the default, but says why it may be one.
+    TempDir scratch("magcal-units-old-chip-fit");
+    const std::string csv = (scratch.path() / "samples.csv").string();
+    write_text(csv, samples.body);
+    const RunResult offline = run({MAGCAL_PATH, "fit", "--format", "px4", csv}, scratch.path());
+    ASSERT_EQ(offline.exit_code, 0) << offline.err;
+    if (maybe_default) {
+      EXPECT_NE(offline.err.find("warning: the px4 export is written in the hmc5883l driver's "
+                                 "frame, a guess: the file's chip may be magcald's default: its "
+                                 "session was saved by an older magcald"),
+                std::string::npos)
+          << offline.err;
+      EXPECT_NE(offline.out.find("\n# chip: hmc5883l (configured or default: not recorded; the "
+                                 "frame may be wrong)\n"),
+                std::string::npos)
+          << offline.out;
+    } else if (std::string(c.shown) != "default") {
+      EXPECT_EQ(offline.err, "");
+    }
   }
 }
 

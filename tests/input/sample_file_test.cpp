@@ -785,6 +785,7 @@ TEST(SampleFile, AChipCommentBeforeTheHeaderNamesTheSamplesChipAndWhoNamedIt) {
     ChipSource source;
     const char* line;
   } cases[] = {{ChipSource::configured, "# chip: hmc5883l (configured)\n"},
+               {ChipSource::unrecorded, "# chip: hmc5883l (unrecorded)\n"},
                {ChipSource::fallback, "# chip: hmc5883l (default)\n"}};
   for (const auto& c : cases) {
     EXPECT_EQ(chip_comment_line("hmc5883l", c.source), c.line);

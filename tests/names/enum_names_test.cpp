@@ -40,8 +40,8 @@ TEST(EnumNames, EveryValuePrintsANameThatParsesBackToIt) {
     EXPECT_EQ(protocol::parse_chip(protocol::to_string(v)), v) << protocol::to_string(v);
   for (auto v : {fit::Model::offset, fit::Model::diagonal, fit::Model::full, fit::Model::automatic})
     EXPECT_EQ(fit::parse_model(fit::to_string(v)), v) << fit::to_string(v);
-  for (auto v :
-       {magcal::ChipSource::device, magcal::ChipSource::configured, magcal::ChipSource::fallback})
+  for (auto v : {magcal::ChipSource::device, magcal::ChipSource::configured,
+                 magcal::ChipSource::unrecorded, magcal::ChipSource::fallback})
     EXPECT_EQ(magcal::parse_chip_source(to_string(v)), v) << to_string(v);
   for (auto v : {fit::Form::symmetric, fit::Form::upper})
     EXPECT_EQ(fit::parse_form(fit::to_string(v)), v) << fit::to_string(v);

@@ -631,6 +631,10 @@ TEST(AutopilotExports, TheChipLineSaysWhoNamedTheChip) {
             "# chip: hmc5883l (configured: the device did not identify it)");
   EXPECT_EQ(chip_line(ChipSource::fallback, ExportFormat::px4),
             "# chip: hmc5883l (default: the device did not identify it; the frame may be wrong)");
+  EXPECT_EQ(chip_line(ChipSource::unrecorded, ExportFormat::px4),
+            "# chip: hmc5883l (configured or default: not recorded; the frame may be wrong)");
+  EXPECT_EQ(chip_line(ChipSource::unrecorded, ExportFormat::ardupilot),
+            "# chip: hmc5883l (configured or default: not recorded)");
   ExportOptions told;
   told.driver = Driver::hmc5883l;
   EXPECT_EQ(chip_line(ChipSource::fallback, ExportFormat::px4, told),

@@ -15,6 +15,7 @@ namespace magcal {
 enum class ChipSource {
   device,      // the device identified it (identify's answer, a binary frame's chip id)
   configured,  // the operator named it: magcald's --chip, or `chip =` in its config file
+  unrecorded,  // configured or the default: an older magcald wrote "configured" for both
   fallback,    // nothing named it: magcald's default --chip, a guess
 };
 
@@ -23,6 +24,7 @@ enum class ChipSource {
 inline constexpr EnumName<ChipSource> kChipSourceNames[] = {
     {ChipSource::device, "device"},
     {ChipSource::configured, "configured"},
+    {ChipSource::unrecorded, "unrecorded"},
     {ChipSource::fallback, "default"},
 };
 
@@ -33,9 +35,18 @@ inline std::optional<ChipSource> parse_chip_source(std::string_view text) {
   return parse_name(kChipSourceNames, text);
 }
 
-// True when a frame taken from the chip is a guess: nobody said which chip it is.
+// True when a frame taken from the chip may be a guess: nobody may have said which chip it is.
 constexpr bool chip_is_guess(ChipSource source) {
-  return source == ChipSource::fallback;
+  return source == ChipSource::fallback || source == ChipSource::unrecorded;
+}
+
+// Who named a chip, as a saved record says: `text` its "chip_source" (empty when it has none),
+// `three_way` whether its writer told the default from --chip. Before that, "configured" was
+// written for the default too, and before that nothing at all.
+inline ChipSource recorded_chip_source(std::string_view text, bool three_way) {
+  const std::optional<ChipSource> said = parse_chip_source(text);
+  if (said && (three_way || *said != ChipSource::configured)) return *said;
+  return ChipSource::unrecorded;
 }
 
 }  // namespace magcal

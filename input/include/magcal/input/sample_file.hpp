@@ -57,7 +57,8 @@ struct SampleFile {
   // name two chips is an error.
   std::string chip;
   // Where the line says the chip came from (magcal/chip_source.hpp): no suffix for one the
-  // device identified, "(configured)" for magcald's --chip, "(default)" for its default, a guess.
+  // device identified, "(configured)" for magcald's --chip, "(default)" for its default, a guess,
+  // "(unrecorded)" for an older magcald's session, which may be the default.
   // Lines that differ: the least trusted.
   ChipSource chip_source = ChipSource::device;
 };
