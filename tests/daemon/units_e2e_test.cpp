@@ -637,6 +637,13 @@ TEST(DaemonUnits, AnOldSessionsConfiguredChipReadsAsMaybeTheDefault) {
                                  "frame may be wrong)\n"),
                 std::string::npos)
           << offline.out;
+      const RunResult told =
+          run({MAGCAL_PATH, "fit", "--format", "px4", "--driver", "hmc5883l", csv}, scratch.path());
+      EXPECT_EQ(told.exit_code, 0) << told.err;
+      EXPECT_EQ(told.err, "") << "--driver settles it";
+      EXPECT_NE(told.out.find("\n# chip: hmc5883l (configured or default: not recorded)\n"),
+                std::string::npos)
+          << told.out;
     } else if (std::string(c.shown) != "default") {
       EXPECT_EQ(offline.err, "");
     }
