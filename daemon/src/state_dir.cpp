@@ -339,15 +339,26 @@ void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) con
 void StateDir::load_latest_result(Loaded& into) const {
   // latest_result.json, else the newest result of any session.
   const fs::path latest_file = latest_result_file().full();
+  std::optional<std::string> removed;  // the session latest_result.json names, not loaded
   if (const auto text = storage::read_small_file(latest_file)) {
     const json stored = json::parse(*text, nullptr, false);
     if (stored.is_object() && stored.contains("result") && stored["result"].is_object() &&
         stored.contains("result_seq") && stored["result_seq"].is_number_unsigned() &&
         stored.contains("session_id") && stored["session_id"].is_string()) {
-      into.latest = LatestResult{stored["session_id"].get<std::string>(),
-                                 string_field(stored, "fitted_at"), string_field(stored, "verdict"),
-                                 stored["result_seq"].get<std::uint64_t>(), stored["result"]};
-      into.result_seq = std::max(into.result_seq, into.latest->result_seq);
+      const std::string session_id = stored["session_id"].get<std::string>();
+      const auto result_seq = stored["result_seq"].get<std::uint64_t>();
+      // Its number stays taken either way: a collector must never see it again.
+      into.result_seq = std::max(into.result_seq, result_seq);
+      const bool loaded = std::any_of(into.sessions.begin(), into.sessions.end(),
+                                      [&](const auto& e) { return e.session.id == session_id; });
+      if (loaded) {
+        into.latest = LatestResult{session_id, string_field(stored, "fitted_at"),
+                                   string_field(stored, "verdict"), result_seq, stored["result"]};
+      } else {
+        // Removing a session's directory is how an operator deletes it: its calibration must
+        // not outlive it as /result.
+        removed = session_id;
+      }
     } else {
       log::warning("state dir: " + latest_file.string() + " is damaged; set aside as " +
                    set_aside(latest_file, into));
@@ -360,6 +371,13 @@ void StateDir::load_latest_result(Loaded& into) const {
       if (s.result->contains("quality") && (*s.result)["quality"].is_object())
         into.latest->verdict = string_field((*s.result)["quality"], "verdict");
     }
+  }
+  if (removed) {
+    log::warning("state dir: " + latest_file.string() + " is the fit of session " + *removed +
+                 ", which is not in " + (root_ / "sessions").string() + "; " +
+                 (into.latest ? "the latest result is session " + into.latest->session_id +
+                                    "'s newest fit instead"
+                              : std::string("no other session has a fit, so there is no result")));
   }
 }
 

@@ -14,7 +14,8 @@
 //   sessions/<id>/selftest.json  its self-tests (POST /selftest) {self_tests: [...]}; not read
 //                                back. Like result.json and verification.json, written only
 //                                once session.json is on disk
-//   latest_result.json           the newest fit of any session {session_id, ..., result}
+//   latest_result.json           the newest fit of any session {session_id, ..., result};
+//                                ignored at load when that session is not loaded (removed)
 //   on-result/<result_seq>.json  a run file of the on-result hook (ResultHook; not read here)
 // Damaged files are renamed "<name>.corrupt-<time>", logged and listed in /status.
 #pragma once

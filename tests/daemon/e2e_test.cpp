@@ -129,6 +129,61 @@ TEST(Daemon, ResultAndSamplesIdenticalAfterRestart) {
   EXPECT_EQ(daemon->status()["latest_result"]["result_seq"], 2);
 }
 
+TEST(Daemon, ARemovedSessionsFitIsNotTheResultAfterRestart) {
+  PtyPair pty;
+  TempDir state("magcald-state");
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+  Bridge bridge(7);
+  std::vector<std::string> ids;
+  std::vector<json> fits;
+  for (int i = 0; i < 2; ++i) {
+    const auto started = daemon->post("/start", R"({"label": "unit)" + std::to_string(i) + "\"}");
+    ASSERT_EQ(started.status, 201) << started.body;
+    ids.push_back(started.json()["id"].get<std::string>());
+    bridge.send(pty, 600);
+    ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 10s));
+    ASSERT_EQ(daemon->post("/stop").status, 200);
+    const auto fitted = daemon->post("/fit");
+    ASSERT_EQ(fitted.status, 200) << fitted.body;
+    fits.push_back(fitted.json());
+  }
+  const auto restart = [&] {
+    daemon->send_signal(SIGTERM);
+    ASSERT_TRUE(daemon->wait_exit(5s));
+    start_healthy(*daemon);
+    ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
+  };
+
+  // Removing its directory is how an operator deletes a session.
+  fs::remove_all(state.path() / "sessions" / ids[1]);
+  restart();
+  EXPECT_EQ(daemon->get("/sessions/" + ids[1]).status, 404);
+  EXPECT_EQ(daemon->get("/result").json(), fits[0]) << "the newest fit of a session still there";
+  EXPECT_EQ(daemon->status()["latest_result"]["session_id"], ids[0]);
+  const auto exported = daemon->get("/result?format=ardupilot");
+  EXPECT_NE(exported.body.find("# session: " + ids[0]), std::string::npos) << exported.body;
+  EXPECT_EQ(exported.body.find(ids[1]), std::string::npos) << exported.body;
+  EXPECT_NE(daemon->log_text().find("latest_result.json is the fit of session " + ids[1]),
+            std::string::npos)
+      << daemon->log_text();
+
+  fs::remove_all(state.path() / "sessions" / ids[0]);
+  restart();
+  const auto none = daemon->get("/result");
+  EXPECT_EQ(none.status, 404) << none.body;
+  EXPECT_EQ(none.json()["error"]["code"], "NO_RESULT");
+  EXPECT_EQ(daemon->get("/result?format=c").status, 404);
+  EXPECT_TRUE(daemon->status()["latest_result"].is_null());
+  // The removed fits' numbers stay taken.
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201);
+  bridge.send(pty, 600);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 10s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  EXPECT_EQ(daemon->status()["latest_result"]["result_seq"], 3);
+}
+
 TEST(Daemon, SigtermMidSessionExitsCleanlyAndLosesNothing) {
   PtyPair pty;
   TempDir state("magcald-state");
