@@ -432,6 +432,7 @@ std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
                                                          std::string* error) {
   fs::path file;
   FitSnapshot snapshot;
+  std::uint64_t recorded = 0;  // the count session.json keeps (0 for sessions that kept none)
   {
     std::lock_guard lock(mutex_);
     const Stored* s = find_locked(id);
@@ -445,11 +446,22 @@ std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
       return snapshot;
     }
     file = state_dir_.session_file(s->id, StateDir::kSamplesFile).full();
+    recorded = s->sample_count;
   }
   // An older session is on disk only; reading it must not hold up the I/O thread or /status.
   storage::LoadedSamples loaded = storage::read_samples_csv(file);
-  if (loaded.error) {
-    if (error != nullptr) *error = *loaded.error;
+  std::optional<std::string> why = loaded.error;
+  if (!why && !loaded.exists) {
+    why = file.string() + " is missing";
+  } else if (!why && loaded.samples.size() < recorded) {
+    // A cut or edited file: verifying or exporting part of a session would pass for the whole.
+    why = file.string() + " holds " + std::to_string(loaded.samples.size()) + " of the " +
+          std::to_string(recorded) + " samples the session recorded" +
+          (loaded.bad_lines > 0 ? " (" + std::to_string(loaded.bad_lines) + " malformed lines)"
+                                : std::string());
+  }
+  if (why) {
+    if (error != nullptr) *error = *why;
     return std::nullopt;
   }
   snapshot.samples = std::move(loaded.samples);

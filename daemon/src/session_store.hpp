@@ -133,8 +133,8 @@ class SessionStore {
   };
   std::optional<SampleExtent> sample_extent();
   // The samples of session `id`: from memory for the newest session, else read from its
-  // samples.csv (outside the lock). nullopt for an unknown id or an unreadable file (`error`
-  // says which, when given).
+  // samples.csv (outside the lock). nullopt for an unknown id, or a file that is missing,
+  // unreadable or holds fewer samples than the session recorded (`error` says which, when given).
   std::optional<FitSnapshot> session_samples(const std::string& id, std::string* error = nullptr);
   // Fits and verifications stored after `since_seq` (a result_seq) or, when `since_time` is
   // given, made after that ISO 8601 UTC time, oldest first, at most `limit` of them; see GET

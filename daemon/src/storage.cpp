@@ -379,6 +379,7 @@ LoadedSamples read_samples_csv(const fs::path& path) {
   LoadedSamples loaded;
   StateFileText file = read_state_file(path);
   if (!file.text) {
+    loaded.exists = file.error.has_value();
     loaded.error = std::move(file.error);
     loaded.not_a_file = file.not_a_file;
     return loaded;

@@ -85,6 +85,7 @@ struct LoadedSamples {
   std::size_t complete_bytes = 0;    // length of the file up to its last newline
   std::optional<std::string> error;  // the file is there but could not be read at all
   bool not_a_file = false;  // with error: it is no regular file (damage) rather than unreadable
+  bool exists = true;       // false: there is no such file (no samples, and no error)
 };
 
 LoadedSamples read_samples_csv(const std::filesystem::path& path);
