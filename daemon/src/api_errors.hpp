@@ -20,7 +20,7 @@ enum class ApiError {
   already_collecting,   // POST /start while one collects
   not_collecting,       // POST /stop while none collects
   collecting,           // /device/config while a session collects
-  samples_unavailable,  // a session's samples.csv cannot be read
+  samples_unavailable,  // a session's samples.csv is missing, unreadable or short
   units_unavailable,    // the stored samples cannot be converted to the asked unit
   unsupported_value,    // a rate or range the chip lacks
   not_supported,        // a text device or a bridge without commands

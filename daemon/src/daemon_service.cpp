@@ -453,19 +453,27 @@ json DaemonService::status() {
   };
 }
 
+namespace {
+
+// The lines before /samples' rows. The header names the session's unit, "x_uT,y_uT,z_uT", as
+// its samples.csv does: a session stored under another --units keeps its own. A comment line
+// before it names the chip, so an offline export of the file writes its frame, and says who
+// named it unless the device did ("(configured)" for --chip, "(default)" for nobody).
+std::string samples_reply_header(const std::string& chip, ChipSource chip_source,
+                                 const std::string& units) {
+  return (chip.empty() ? "" : input::chip_comment_line(chip, chip_source)) +
+         storage::samples_header(units);
+}
+
+}  // namespace
+
 Reply DaemonService::samples(std::size_t from) {
   const auto extent = store_.sample_extent();
   if (!extent) return api_error(404, ApiError::no_session, "there is no session yet");
   // The rows are those the session held when the request came; a collecting session's later
   // samples are for the next request, from X-Magcal-Samples-Next on.
   const std::size_t end = extent->samples;
-  // The header names the session's unit, "x_uT,y_uT,z_uT", as its samples.csv does: a session
-  // stored under another --units keeps its own. A comment line before it names the chip, so an
-  // offline export of the file writes its frame, and says who named it unless the device did
-  // ("(configured)" for --chip, "(default)" for nobody).
-  std::string header =
-      (extent->chip.empty() ? "" : input::chip_comment_line(extent->chip, extent->chip_source)) +
-      storage::samples_header(extent->units);
+  std::string header = samples_reply_header(extent->chip, extent->chip_source, extent->units);
   Reply reply;
   reply.content_type = "text/csv; charset=utf-8";
   reply.headers = {{"X-Magcal-Session", extent->session_id},
@@ -488,6 +496,26 @@ Reply DaemonService::samples(std::size_t from) {
     next += slice->samples.size();
     return true;
   };
+  return reply;
+}
+
+Reply DaemonService::session_samples(const std::string& id) {
+  if (!store_.session_json(id))
+    return api_error(404, ApiError::no_such_session, "no session '" + id + "'");
+  std::string why;
+  auto snapshot = store_.session_samples(id, &why);
+  if (!snapshot)
+    return api_error(409, ApiError::samples_unavailable,
+                     "the samples of session '" + id + "' cannot be read: " + why);
+  Reply reply;
+  reply.content_type = "text/csv; charset=utf-8";
+  reply.headers = {{"X-Magcal-Session", id},
+                   {"X-Magcal-Samples-Next", std::to_string(snapshot->samples.size())}};
+  // Read whole already (an older session's file, or a copy of the newest one's memory).
+  std::string text = samples_reply_header(snapshot->chip, snapshot->chip_source, snapshot->units);
+  text.reserve(text.size() + snapshot->samples.size() * 24);
+  for (const auto& sample : snapshot->samples) storage::append_sample_line(text, sample);
+  reply.text = std::move(text);
   return reply;
 }
 

@@ -43,6 +43,7 @@ class DaemonService final : public web::Service {
                          const ExportParams& params) override;
   nlohmann::json status() override;
   web::Reply samples(std::size_t from) override;
+  web::Reply session_samples(const std::string& id) override;
   web::Reply sessions() override;
   web::Reply session(const std::string& id) override;
   web::Reply session_result(const std::string& id,

@@ -1,15 +1,19 @@
 // GET /samples?from=N on the real daemon over a real pty and real HTTP: only rows N… of the
 // session, the session's id and the next index in reply headers, bad indices refused with 400.
+// GET /sessions/{id}/samples: an older session's samples from its file, and what a missing or
+// cut file answers there and to POST /verify.
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <cstdint>
+#include <filesystem>
 #include <string>
 #include <vector>
 
 #include "daemon_harness.hpp"
 #include "daemon_on.hpp"
 #include "sim_bridge.hpp"
+#include "text_files.hpp"
 
 using namespace std::chrono_literals;
 using namespace magcal::testing;  // the harness of tests/support
@@ -121,4 +125,62 @@ TEST_F(SamplesFrom, PollingFromTheNextIndexAddsUpToTheWholeCollectingSession) {
   const auto added = rows(second.body);
   polled.insert(polled.end(), added.begin(), added.end());
   EXPECT_EQ(polled, rows(daemon->get("/samples").body));
+}
+
+TEST_F(SamplesFrom, AnOlderSessionsSamplesAreServedAsSamplesServedThemWhenItWasCurrent) {
+  const std::string old_id = collect(300);
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const auto when_current = daemon->get("/samples");
+  ASSERT_EQ(when_current.status, 200);
+  EXPECT_EQ(daemon->get("/sessions/" + old_id + "/samples").body, when_current.body);
+  const std::string new_id = collect(120);
+
+  const auto old = daemon->get("/sessions/" + old_id + "/samples");
+  ASSERT_EQ(old.status, 200) << old.body;
+  EXPECT_EQ(old.body, when_current.body) << "the same chip line, header and rows, from its file";
+  EXPECT_EQ(header_of(old, "X-Magcal-Session"), old_id);
+  EXPECT_EQ(header_of(old, "X-Magcal-Samples-Next"), "300");
+  EXPECT_EQ(rows(old.body).size(), 300u);
+  // The collecting session's, from memory.
+  const auto current = daemon->get("/sessions/" + new_id + "/samples");
+  EXPECT_EQ(current.body, daemon->get("/samples").body);
+
+  const auto unknown = daemon->get("/sessions/20200101-000000-9/samples");
+  EXPECT_EQ(unknown.status, 404);
+  EXPECT_EQ(unknown.json()["error"]["code"], "NO_SUCH_SESSION");
+  const auto with_query = daemon->get("/sessions/" + old_id + "/samples?from=3");
+  EXPECT_EQ(with_query.status, 400) << "it takes no parameters: " << with_query.body;
+}
+
+TEST_F(SamplesFrom, AMissingOrCutSamplesFileIsSamplesUnavailableNamingTheFile) {
+  const std::string old_id = collect(300);
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  collect(50);
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const std::filesystem::path file = daemon->state_dir() / "sessions" / old_id / "samples.csv";
+  const std::string verify = R"({"calibration": "latest", "session": ")" + old_id + R"("})";
+  ASSERT_EQ(daemon->post("/verify", verify).status, 200);
+
+  const auto expect_unavailable = [&](const std::string& why) {
+    for (const auto& reply :
+         {daemon->post("/verify", verify), daemon->get("/sessions/" + old_id + "/samples")}) {
+      EXPECT_EQ(reply.status, 409) << reply.body;
+      const json body = reply.json();
+      ASSERT_TRUE(body.is_object()) << reply.body;
+      EXPECT_EQ(body["error"]["code"], "SAMPLES_UNAVAILABLE");
+      const std::string message = body["error"]["message"].get<std::string>();
+      EXPECT_NE(message.find(file.string() + why), std::string::npos) << message;
+    }
+  };
+
+  // Cut to its header and 100 rows: part of a session would pass for the whole.
+  const std::string text = read_text(file);
+  std::size_t end = 0;
+  for (int line = 0; line < 101; ++line) end = text.find('\n', end) + 1;
+  write_text(file, text.substr(0, end));
+  expect_unavailable(" holds 100 of the 300 samples the session recorded");
+
+  std::filesystem::remove(file);
+  expect_unavailable(" is missing");
 }

@@ -147,12 +147,15 @@ TEST_F(HttpServerTest, RoutesReachTheServiceWithTheirArguments) {
   EXPECT_EQ(http(port, "GET", "/sessions/s1").json()["id"], "s1");
   expect_json_error(http(port, "GET", "/sessions/s9"), 404, "NO_SESSION");
   expect_json_error(http(port, "GET", "/sessions/s1/result?format=px4"), 404, "NO_RESULT");
+  const auto older = http(port, "GET", "/sessions/s1/samples");
+  EXPECT_EQ(older.header("Content-Type"), "text/csv; charset=utf-8");
+  EXPECT_EQ(older.body, "x,y,z\n4,5,6\n");
   const auto status = http(port, "GET", "/status");
   EXPECT_EQ(status.status, 200);
   EXPECT_EQ(status.json()["state"], "idle");
 
   const auto calls = service.calls();
-  ASSERT_GE(calls.size(), 13U);
+  ASSERT_GE(calls.size(), 14U);
   EXPECT_EQ(calls[0].name, "start");
   EXPECT_EQ(calls[0].body, nlohmann::json({{"label", "rig 3"}, {"max_samples", 500}}));
   EXPECT_TRUE(calls[1].body.is_null()) << "an empty body must arrive as null";
@@ -166,6 +169,8 @@ TEST_F(HttpServerTest, RoutesReachTheServiceWithTheirArguments) {
   EXPECT_EQ(calls[11].name, "session_result");
   EXPECT_EQ(calls[11].argument, "s1");
   EXPECT_EQ(calls[11].format, std::optional<std::string>("px4"));
+  EXPECT_EQ(calls[12].name, "session_samples");
+  EXPECT_EQ(calls[12].argument, "s1");
 }
 
 TEST_F(HttpServerTest, BadBodiesAreRefusedBeforeTheService) {

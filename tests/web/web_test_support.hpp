@@ -363,6 +363,13 @@ class RecordingService : public Service {
     record({"session_result", nullptr, id, format});
     return error_reply(404, "NO_RESULT", "no result for " + id);
   }
+  Reply session_samples(const std::string& id) override {
+    record({"session_samples", nullptr, id, {}});
+    Reply reply;
+    reply.content_type = "text/csv; charset=utf-8";
+    reply.text = "x,y,z\n4,5,6\n";
+    return reply;
+  }
   std::string metrics() override {
     record({"metrics", nullptr, {}, {}});
     return "# TYPE magcal_samples_total counter\nmagcal_samples_total 42\n";

@@ -193,6 +193,7 @@ enum class RouteId {
   sessions,
   session,
   session_result,
+  session_samples,
   results,
   health,
   metrics,
@@ -231,6 +232,7 @@ constexpr RouteRow kRoutes[] = {
     {RouteId::sessions, "GET", "/sessions", {}},
     {RouteId::session, "GET", "/sessions/{id}", {}},
     {RouteId::session_result, "GET", "/sessions/{id}/result", kExportParams},
+    {RouteId::session_samples, "GET", "/sessions/{id}/samples", {}},
     {RouteId::results, "GET", "/results", kResultsParams},
     {RouteId::device, "GET", "/device", {}},
     {RouteId::device_config, "POST", "/device/config", {}},
@@ -270,17 +272,27 @@ Route resolve(const std::string& path) {
   for (const RouteRow& row : kRoutes) {
     if (is_exact_path(row.path) && path == row.path) return {row.id, {}};
   }
-  constexpr std::string_view sessions = "/sessions/";
-  constexpr std::string_view result = "/result";
-  if (path.starts_with(sessions)) {
-    std::string_view rest = std::string_view(path).substr(sessions.size());
-    RouteId id = RouteId::session;
-    if (rest.ends_with(result)) {
-      rest.remove_suffix(result.size());
-      id = RouteId::session_result;
-    }
-    if (!valid_session_id(rest)) return {};
-    return {id, std::string(rest)};
+  // The session routes, "/sessions/{id}<suffix>": the longest suffix that fits wins, so
+  // "/sessions/X/result" is X's result rather than a session named "X/result".
+  constexpr std::string_view placeholder = "{id}";
+  const RouteRow* best = nullptr;
+  std::string_view best_id;
+  for (const RouteRow& row : kRoutes) {
+    const std::size_t at = row.path.find(placeholder);
+    if (at == std::string_view::npos) continue;
+    const std::string_view prefix = row.path.substr(0, at);
+    const std::string_view suffix = row.path.substr(at + placeholder.size());
+    if (path.size() <= prefix.size() + suffix.size() || !path.starts_with(prefix) ||
+        !path.ends_with(suffix))
+      continue;
+    if (best != nullptr && best->path.size() >= row.path.size()) continue;
+    best = &row;
+    best_id =
+        std::string_view(path).substr(prefix.size(), path.size() - prefix.size() - suffix.size());
+  }
+  if (best != nullptr) {
+    if (!valid_session_id(best_id)) return {};
+    return {best->id, std::string(best_id)};
   }
   constexpr std::string_view assets = "/static/";
   if (path.starts_with(assets)) {
@@ -787,7 +799,7 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
                                  const nlohmann::json& body) {
   const bool exported =
       req.has_param("format") && (id == RouteId::result || id == RouteId::session_result);
-  if (id == RouteId::samples || exported) {
+  if (id == RouteId::samples || id == RouteId::session_samples || exported) {
     serve_bulk(id, route, req, res);
     return;
   }
@@ -823,6 +835,7 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
       set_json(res, 200, service.status());
       return;
     case RouteId::samples:
+    case RouteId::session_samples:
       break;  // a bulk reply, above
     case RouteId::sessions:
       apply(service.sessions(), res);
@@ -870,6 +883,7 @@ Reply HttpServer::Impl::bulk_reply(RouteId id, const Route& route, const Request
     }
     return service.samples(*from);
   }
+  if (id == RouteId::session_samples) return service.session_samples(route.argument);
   return service.result_with(id == RouteId::session_result ? route.argument : std::string(),
                              req.get_param_value("format"), export_params_of(req));
 }
@@ -1010,7 +1024,8 @@ std::string HttpServer::Impl::http_metrics() const {
   out.metric("http_accept_paused", "gauge", "1 while accepting is paused so.",
              c.accept_paused.load() ? 1 : 0);
   out.metric("http_event_streams", "gauge", "Open /events streams.", active_streams.load());
-  out.metric("http_bulk_replies", "gauge", "Downloads (/samples, exports) being made or written.",
+  out.metric("http_bulk_replies", "gauge",
+             "Downloads (/samples, /sessions/{id}/samples, exports) being made or written.",
              active_bulk.load());
   return out.str();
 }

@@ -63,6 +63,11 @@ class Service {
     (void)since;
     return error_reply(404, "NOT_FOUND", "no such path: /results");
   }
+  // GET /sessions/{id}/samples: session `id`'s samples as GET /samples sends them, whole, from
+  // its samples file (web/API.md). By default: 404, a service without stored sessions.
+  virtual Reply session_samples(const std::string& id) {
+    return error_reply(404, "NO_SUCH_SESSION", "no session '" + id + "'");
+  }
   // The export's other query parameters (driver, external, orient; web/API.md), passed on
   // unchecked with the result routes; id empty for GET /result. By default ignored.
   using ExportParams = std::map<std::string, std::string>;
