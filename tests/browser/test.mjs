@@ -16,6 +16,8 @@
 // marked stale at once, buttons disabled, retries back off, and all is live again afterwards.
 // Part 4 (cap=45): the guidance names the missing hemisphere in the sensor's terms.
 // Part 6 (--units mG): every unit the page shows is the daemon's, as /status names it.
+// Part 7 (23 sessions): the history shows the newest 20 and how many there are, all of them when
+// asked, and each row's samples CSV is that session's own.
 // Part 5 (device): the device panel shows GET /device, changes the rate (seen in the frames'
 // rate), is disabled while collecting, and runs the self-test: pass on the healthy simulator, fail
 // with the reason on a stuck axis, 501 on a QMC5883L and 504 from a frozen bridge said plainly;
@@ -637,7 +639,7 @@ async function partOpen(context) {
     check(body === expected, `download ${name} equals GET /result${format ? `?format=${format}` : ''}`);
   }
 
-  const [csvName, csvBody] = await downloadText(page, 'a[data-format="samples"]');
+  const [csvName, csvBody] = await downloadText(page, 'a[data-format="samples"]:not([data-session])');
   check(csvBody === await apiText(base, '/samples') && csvName.endsWith('-samples.csv'),
         `download ${csvName} equals GET /samples (${csvRows(csvBody)} rows)`);
   const history = await page.locator('#history tr[data-session]').count();
@@ -920,6 +922,50 @@ async function partUnits(context) {
   });
   check(!shown.includes('µT'), 'units: no text on the page says µT', shown.match(/.{0,60}µT.{0,20}/)?.[0]);
   check(problems.length === 0, 'units: no page errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+}
+
+// ------------------------------------------------------------------ part 7: a long history
+
+// More sessions than the history shows at first: it says how many there are, shows them all when
+// asked, and each row's samples CSV is that session's (GET /sessions/{id}/samples).
+const HISTORY_SESSIONS = 23;  // above the 20 rows shown at first
+const HISTORY_SAMPLES = 5;    // per session: 25 ms each at 200 Hz
+
+async function partHistory(context) {
+  const { base } = await startDaemon('history');
+  for (let i = 0; i < HISTORY_SESSIONS; ++i) {
+    await apiPost(base, '/start', {}, { label: `unit ${i}`, max_samples: HISTORY_SAMPLES });
+    await waitFor(`session ${i} to stop at ${HISTORY_SAMPLES} samples`,
+                  async () => (await apiJson(base, '/status')).state === 'stopped');
+  }
+  const sessions = (await apiJson(base, '/sessions')).sessions;
+  check(sessions.length === HISTORY_SESSIONS, `history: ${sessions.length} sessions stored`);
+  const page = await context.newPage();
+  const problems = watchPage(page, 'history');
+  await page.goto(`${base}/`);
+  const rows = () => page.locator('#history tr[data-session]').count();
+  await waitFor('the history', async () => (await rows()) > 0);
+  const count = await text(page, '#history-count');
+  const more = page.locator('#history-all');
+  check((await rows()) === 20 && count === `the newest 20 of ${HISTORY_SESSIONS} sessions` &&
+        await more.isVisible() && (await more.textContent()) === `show all (${HISTORY_SESSIONS})`,
+        `history: the newest 20 rows, "${count}", and "${await more.textContent()}"`);
+  await more.click();
+  await waitFor('every session in the history', async () => (await rows()) === HISTORY_SESSIONS);
+  const ids = await page.locator('#history tr[data-session]').evaluateAll(
+    (trs) => trs.map((tr) => tr.dataset.session));
+  check(ids.join() === sessions.map((s) => s.id).join() && await more.isHidden() &&
+        (await text(page, '#history-count')) === `${HISTORY_SESSIONS} sessions`,
+        `history: "show all" lists all ${ids.length} sessions, newest first, and hides itself`);
+  const oldest = sessions[sessions.length - 1].id;
+  const [name, body] = await downloadText(page, `#history tr[data-session="${oldest}"] a[data-format="samples"]`);
+  const expected = await apiText(base, `/sessions/${oldest}/samples`);
+  check(body === expected && csvRows(body) === HISTORY_SAMPLES && name === `magcal-${oldest}-samples.csv` &&
+        body !== await apiText(base, '/samples'),
+        `history: the oldest session's CSV (${name}, ${csvRows(body)} rows) equals GET /sessions/${oldest}/samples`);
+  await checkAxe(page, 'history: all sessions');
+  check(problems.length === 0, 'history: no page errors or requests leaving the rig', problems.join('; '));
   await page.close();
 }
 
@@ -1266,6 +1312,7 @@ try {
   await partRestart(context);
   await partGuidance(context);
   await partUnits(context);
+  await partHistory(context);
   await partDevice(context);
   await partToken(context);
 } catch (error) {

@@ -32,7 +32,8 @@ function exportPath(sessionId, format) {
 }
 
 // Links with data-format (and data-session for another than the shown result's; data-format
-// "samples" is the current session's samples CSV) download through download().
+// "samples" is that session's samples CSV, without data-session the current session's) download
+// through download().
 export function wireDownloads(stateNow) {
   document.addEventListener('click', (event) => {
     const link = event.target instanceof Element ? event.target.closest('a.download') : null;
@@ -48,7 +49,8 @@ async function download(format, state, sessionId) {
   const id = sessionId || (shown ? shown.sessionId : null);
   if (!id && format !== 'samples') return;
   try {
-    const path = format === 'samples' ? '/samples' : exportPath(id, format);
+    const path = format !== 'samples' ? exportPath(id, format)
+      : sessionId ? `/sessions/${encodeURIComponent(sessionId)}/samples` : '/samples';
     const response = await api(path);
     if (!response.ok) {
       showError(`download: ${await errorText(response)}`, 'DOWNLOAD', state);

@@ -1,11 +1,23 @@
-// Session history (GET /sessions, newest first): each session's state, samples and coverage,
-// and for those with a result its acceptance and downloads. Refreshed when a session starts,
-// stops or is fitted.
+// Session history (GET /sessions, newest first): each session's state, samples (with its CSV,
+// GET /sessions/{id}/samples) and coverage, and for those with a result its acceptance and
+// downloads. Refreshed when a session starts, stops or is fitted. The newest NEWEST_ROWS are
+// shown, and a button shows all of them once asked (a station keeps hundreds).
 import { api } from './api.js';
 import { acceptanceBadge, acceptanceChecks } from './acceptance.js';
 import { $, escapeHtml } from './format.js';
 
+const NEWEST_ROWS = 20;
+
 let key = '';
+let sessionsNow = [];
+let showAll = false;
+
+export function wireHistory() {
+  $('history-all').addEventListener('click', () => {
+    showAll = true;
+    render(sessionsNow);
+  });
+}
 
 export function onStatus(status) {
   const session = status.session;
@@ -26,7 +38,9 @@ async function load() {
 }
 
 function render(sessions) {
-  const rows = sessions.slice(0, 20).map((s) => {
+  sessionsNow = sessions;
+  const shown = showAll ? sessions : sessions.slice(0, NEWEST_ROWS);
+  const rows = shown.map((s) => {
     const id = escapeHtml(s.id);
     const coverage = s.coverage && typeof s.coverage.fraction === 'number' ? `${(100 * s.coverage.fraction).toFixed(0)} %` : '—';
     const links = s.has_result
@@ -34,12 +48,18 @@ function render(sessions) {
         `<a class="download" href="/sessions/${id}/result" data-format="${f}" data-session="${id}">${f === 'json' ? 'JSON' : f === 'c' ? 'C' : f === 'ardupilot' ? 'ArduPilot' : 'PX4'}</a>`).join(' ')
       : 'no result';
     return `<tr data-session="${id}"><td>${id}${s.label ? ` <span class="muted">${escapeHtml(s.label)}</span>` : ''}</td>` +
-           `<td>${escapeHtml(s.state)}${s.stop_reason ? ` (${escapeHtml(s.stop_reason)})` : ''}</td><td>${Number(s.samples)}</td>` +
+           `<td>${escapeHtml(s.state)}${s.stop_reason ? ` (${escapeHtml(s.stop_reason)})` : ''}</td>` +
+           `<td>${Number(s.samples)} <a class="download" href="/sessions/${id}/samples" data-format="samples" data-session="${id}">CSV</a></td>` +
            `<td>${coverage}</td><td>${acceptance(s)}</td><td>${links}</td></tr>`;
   }).join('');
   $('history').innerHTML = '<tr><th scope="col">session</th><th scope="col">state</th><th scope="col">samples</th>' +
                            '<th scope="col">coverage</th><th scope="col">acceptance</th>' +
                            `<th scope="col">result</th></tr>${rows}`;
+  const count = sessions.length === 1 ? '1 session' : `${sessions.length} sessions`;
+  $('history-count').textContent = shown.length < sessions.length
+    ? `the newest ${shown.length} of ${count}` : count;
+  $('history-all').hidden = shown.length === sessions.length;
+  $('history-all').textContent = `show all (${sessions.length})`;
 }
 
 // The latest fit's acceptance (the session's result_acceptance) with its failing checks.

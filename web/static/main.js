@@ -182,6 +182,7 @@ function wireButtons() {
 wireButtons();
 wireCounters();
 device.wireDevice();
+history.wireHistory();
 initPlots(drawCoverage);
 drawCoverage();
 renderButtons(null, false, false);
