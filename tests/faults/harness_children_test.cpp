@@ -1,6 +1,8 @@
 // A test process that dies without running its destructors (an ASan abort, a crash, kill -9)
 // takes the children its harnesses started with it: the daemon, and a program started with
 // spawn(), also one run as another user through kAsNobody.
+#include <cstdlib>
+
 #include "fault_support.hpp"
 #include "process_run.hpp"
 
@@ -12,7 +14,16 @@ TEST(HarnessChildren, DieWithAKilledTestProcess) {
   const fs::path pids_file = dir.path() / "pids";
   // The child test process: a program of its own (harness_child.cpp), so that the suite lists
   // no test that only this one may run.
+  // Its temp dirs (and its daemon's) go under ours: killed, it removes none of them itself.
+  const char* tmpdir = std::getenv("TMPDIR");
+  const std::string saved_tmpdir = tmpdir != nullptr ? tmpdir : "";
+  ::setenv("TMPDIR", dir.path().c_str(), 1);
   const pid_t child = spawn({MAGCAL_HARNESS_CHILD, pids_file.string()}, dir.path());
+  if (tmpdir != nullptr) {
+    ::setenv("TMPDIR", saved_tmpdir.c_str(), 1);
+  } else {
+    ::unsetenv("TMPDIR");
+  }
   ASSERT_GT(child, 0);
   const bool named = wait_until([&] { return fs::exists(pids_file); }, 30s);
   if (!named) {
