@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <memory>
 #include <sstream>
 
 #include "api_errors.hpp"
@@ -502,6 +503,9 @@ Reply DaemonService::samples(std::size_t from) {
 Reply DaemonService::session_samples(const std::string& id) {
   if (!store_.session_json(id))
     return api_error(404, ApiError::no_such_session, "no session '" + id + "'");
+  // The newest session is in memory: served as /samples serves it, a slice at a time.
+  if (const auto extent = store_.sample_extent(); extent && extent->session_id == id)
+    return samples(0);
   std::string why;
   auto snapshot = store_.session_samples(id, &why);
   if (!snapshot)
@@ -511,11 +515,23 @@ Reply DaemonService::session_samples(const std::string& id) {
   reply.content_type = "text/csv; charset=utf-8";
   reply.headers = {{"X-Magcal-Session", id},
                    {"X-Magcal-Samples-Next", std::to_string(snapshot->samples.size())}};
-  // Read whole already (an older session's file, or a copy of the newest one's memory).
-  std::string text = samples_reply_header(snapshot->chip, snapshot->chip_source, snapshot->units);
-  text.reserve(text.size() + snapshot->samples.size() * 24);
-  for (const auto& sample : snapshot->samples) storage::append_sample_line(text, sample);
-  reply.text = std::move(text);
+  // An older session's file is read whole, so that a cut one is refused before the first byte;
+  // its rows are formatted a slice at a time, so the reply holds the samples once, not twice.
+  constexpr std::size_t kSliceSamples = 8192;
+  auto rows = std::make_shared<const std::vector<Eigen::Vector3d>>(std::move(snapshot->samples));
+  reply.stream = [rows, next = std::size_t{0},
+                  header = samples_reply_header(snapshot->chip, snapshot->chip_source,
+                                                snapshot->units)](std::string& piece) mutable {
+    piece.clear();
+    if (!header.empty()) {
+      piece.swap(header);
+      return true;
+    }
+    const std::size_t end = std::min(next + kSliceSamples, rows->size());
+    piece.reserve((end - next) * 24);
+    for (; next < end; ++next) storage::append_sample_line(piece, (*rows)[next]);
+    return true;  // an empty piece, once every row is out, ends the body
+  };
   return reply;
 }
 
