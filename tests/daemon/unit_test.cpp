@@ -12,11 +12,16 @@
 #include <ctime>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <sstream>
 #include <thread>
 
+#include <boost/asio/io_context.hpp>
+
 #include "api_errors.hpp"
 #include "daemon_service.hpp"
+#include "device_reader.hpp"
+#include "live_fit.hpp"
 #include "log.hpp"
 #include "magcal/fit/fit.hpp"
 #include "options.hpp"
@@ -349,6 +354,38 @@ TEST(UtcTime, FormatsInUtcWhateverTheLocalZone) {
   EXPECT_EQ(format_utc(time, "%Y%m%d-%H%M%S"), "20260612-083000");
   previous.empty() ? unsetenv("TZ") : setenv("TZ", previous.c_str(), 1);
   tzset();
+}
+
+// A stop of magcald destroys the live fit while it waits for its next period: the wait must end
+// at once, not run out. With a period of an hour, only a wake-up can end it within the bound.
+TEST(LiveFit, DestroyedDuringAnHourLongWaitItEndsWithoutWaitingItOut) {
+  struct Parts {
+    TempDir dir{"magcald-unit"};
+    boost::asio::io_context io;
+    SessionStore store{dir.path()};
+    DeviceReader device{io, DeviceConfig{}, store};
+    std::optional<LiveFit> live_fit;
+  };
+  auto* parts = new Parts;  // not freed if the wait hangs: the hung thread still uses it
+  parts->store.load();
+  ASSERT_TRUE(parts->store.start({}));
+  parts->store.add_samples(ring(200), magcal::Unit::microtesla, SessionStore::Clock::now());
+  parts->live_fit.emplace(parts->store, parts->device, std::chrono::hours(1));
+  std::atomic<bool> destroyed{false};
+  std::thread stopper([&] {
+    parts->live_fit.reset();
+    destroyed = true;
+  });
+  // Generous: the stop takes milliseconds; a destructor that waits out the period takes an hour.
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (!destroyed && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  if (!destroyed) {
+    stopper.detach();
+    FAIL() << "the live fit's destructor still waits after 60 s";
+  }
+  stopper.join();
+  delete parts;
 }
 
 TEST(SessionStore, LimitsStopWithTheirReason) {
