@@ -62,13 +62,17 @@ constexpr const char* kRunAbout =
     "or none, the reason on stderr.\n"
     "Exit status: 0 pass, 3 fail (the acceptance, or without limits a poor verdict), 1 not\n"
     "completed (the session was stopped by something other than the coverage target or\n"
-    "--timeout: another client's /stop, a daemon restart, max_samples or duration), could not\n"
-    "fit or verify, or the export refused (the daemon's code on stderr); 2 error; Ctrl-C stops\n"
-    "the session and exits 2. With --until-pass the status is the last attempt's; a refusal\n"
-    "of the fit, the verification or the export that does not depend on the samples (the\n"
-    "setup's: an option, the prior, the units) ends the run at once, exit 1:";
+    "--timeout: another client's /stop, a daemon restart or max_samples), could not fit or\n"
+    "verify, or the export refused (the daemon's code on stderr); 2 error; Ctrl-C, SIGTERM or\n"
+    "a hang-up (SIGHUP, SIGPIPE) stops the session and exits 2. With --until-pass the status\n"
+    "is the last attempt's; a refusal of the fit, the verification or the export that does\n"
+    "not depend on the samples (the setup's: an option, the prior, the units) ends the run at\n"
+    "once, exit 1:";
 
-// Set by SIGINT/SIGTERM; the wait loop notices it within one poll.
+// Set by SIGINT, SIGTERM, SIGHUP (the ssh link or terminal dropped) and SIGPIPE (the reader of
+// the run's output went away): the wait loop notices it within one poll and stops the session,
+// which would otherwise hold the rig until its duration_s.
+const int kStopSignals[] = {SIGINT, SIGTERM, SIGHUP, SIGPIPE};
 std::atomic<bool> g_interrupted{false};
 extern "C" void on_interrupt(int) {
   g_interrupted = true;
@@ -95,6 +99,10 @@ struct RunOptions {
   bool quiet = false;
   bool help = false;
 };
+
+// The session's duration_s is the run's --timeout and this: magcald stops a session whose run
+// was killed (SIGKILL, a crash) by itself, while the margin leaves a live run's own /stop first.
+constexpr int kDurationMarginS = 5;
 
 // Attempts of --until-pass when --attempts is not given.
 constexpr int kDefaultAttempts = 3;
@@ -134,6 +142,9 @@ const std::vector<cli::Option<RunOptions>>& run_options() {
   // The rows up to --export, the export rows `magcal fit` has, then the rest.
   static const std::vector<cli::Option<O>> table = [] {
     static const std::string attempts_default = std::to_string(kDefaultAttempts);
+    static const std::string timeout_help =
+        "stop a rotation after S seconds at the latest; the session's duration_s is S + " +
+        std::to_string(kDurationMarginS) + ", so magcald stops it by itself if this run is killed";
     std::vector<cli::Option<O>> rows = {
         cli::daemon_url_row<O>(),
         cli::token_file_row<O, token_argument>(),
@@ -150,8 +161,8 @@ const std::vector<cli::Option<RunOptions>>& run_options() {
              throw std::invalid_argument("is not " + report::auto_stop_coverage_rule());
            o.until_coverage = *value;
          }},
-        {{"timeout", "S", "120", "stop a rotation after S seconds at the latest"},
-         [](O& o, V v) { o.timeout_s = parse_number(v, 0, 7 * 86400); }},
+        {{"timeout", "S", "120", timeout_help},
+         [](O& o, V v) { o.timeout_s = parse_number(v, 0, report::kMaxSessionDurationS); }},
         {{"fit-body", "JSON", "",
           "body of POST /fit, e.g. '{\"acceptance\": {\"coverage_min\": 0.9}}'"},
          [](O& o, V v) {
@@ -246,9 +257,9 @@ void check_output_writable(const std::string& path) {
 }
 
 // How a rotation ended. Only the run's own ends complete one: the coverage target (the daemon's
-// auto-stop, which the run asked for) or --timeout (the run's /stop). A session stopped by
-// anything else (another client's /stop, a restart, max_samples, duration) or replaced by
-// another is not this run's rotation, and its samples are not fitted.
+// auto-stop, which the run asked for) or --timeout (the run's /stop, or the session's duration_s
+// it set). A session stopped by anything else (another client's /stop, a restart, max_samples)
+// or replaced by another is not this run's rotation, and its samples are not fitted.
 struct RotationEnd {
   bool completed = false;
   std::string why;  // when not completed: what stopped it
@@ -257,7 +268,9 @@ struct RotationEnd {
 
 // One rotation: start, show progress, stop at the condition or the timeout.
 RotationEnd collect(DaemonClient& daemon, const RunOptions& options, const char* what) {
-  json start = {{"auto_stop_coverage", options.until_coverage}};
+  json start = {
+      {"auto_stop_coverage", options.until_coverage},
+      {"duration_s", std::min(options.timeout_s + kDurationMarginS, report::kMaxSessionDurationS)}};
   if (options.label) start["label"] = *options.label;
   int status = 0;
   const json started = daemon.request_json("POST", "/start", start, &status);
@@ -313,7 +326,9 @@ RotationEnd collect(DaemonClient& daemon, const RunOptions& options, const char*
     }
     if (!collecting) {
       const json reason = session.value("stop_reason", json());
-      end.completed = reason == "coverage";
+      // duration is this run's own limit too: its --timeout's backstop, reached when a poll
+      // came late.
+      end.completed = reason == "coverage" || reason == "duration";
       if (!end.completed)
         end.why = "stop_reason " + (reason.is_string() ? reason.get<std::string>() : reason.dump());
       break;
@@ -562,8 +577,7 @@ int run(int argc, char** argv) {
   }
   struct sigaction action = {};
   action.sa_handler = on_interrupt;
-  sigaction(SIGINT, &action, nullptr);
-  sigaction(SIGTERM, &action, nullptr);
+  for (const int signal_number : kStopSignals) sigaction(signal_number, &action, nullptr);
 
   if (options.output) check_output_writable(*options.output);
 

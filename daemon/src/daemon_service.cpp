@@ -101,9 +101,10 @@ Reply DaemonService::start_session(const json& body) {
     }
     if (body.contains("duration_s") && !body["duration_s"].is_null()) {
       const json& value = body["duration_s"];
-      if (!positive_finite(value) || value.get<double>() > 7 * 86400)
+      if (!positive_finite(value) || value.get<double>() > report::kMaxSessionDurationS)
         return api_error(400, ApiError::bad_request,
-                         "duration_s must be a number of seconds in (0, 604800]");
+                         "duration_s must be a number of seconds in (0, " +
+                             std::to_string(static_cast<long>(report::kMaxSessionDurationS)) + "]");
       request.duration_s = value.get<double>();
     }
     if (body.contains("auto_stop_coverage") && !body["auto_stop_coverage"].is_null()) {

@@ -14,6 +14,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cstdint>
+#include <cstring>
 #include <filesystem>
 #include <functional>
 #include <mutex>
@@ -367,6 +368,51 @@ TEST_F(Rig, CtrlCStopsTheSessionCleanly) {
   EXPECT_NE(r.err.find("interrupted"), std::string::npos) << r.err;
   EXPECT_EQ(daemon->status()["state"], "stopped");
   EXPECT_EQ(daemon->get("/result").status, 404);  // no fit after an interrupt
+}
+
+// An ssh link that drops hangs the run up (SIGHUP); a reader of its output that goes away
+// breaks its pipe (SIGPIPE). Either once killed the run and left its session collecting, so
+// the next run was refused ALREADY_COLLECTING.
+TEST_F(Rig, AHungUpRunStopsItsSessionAndTheNextRunCanStart) {
+  auto daemon = rig_daemon("sim:rate=50,seed=24", config());
+  for (const int signal_number : {SIGHUP, SIGPIPE}) {
+    SCOPED_TRACE(strsignal(signal_number));
+    const pid_t pid =
+        spawn(rig_run(*daemon, {"--until-coverage", "1", "--timeout", "600"}), dir_.path());
+    ASSERT_TRUE(
+        wait_until([&] { return daemon->status().value("state", "") == "collecting"; }, 30s));
+    kill(pid, signal_number);
+    const RunResult r = finish(pid, dir_.path());
+    EXPECT_EQ(r.exit_code, 2) << r.err;
+    EXPECT_NE(r.err.find("interrupted"), std::string::npos) << r.err;
+    const json status = daemon->status();
+    EXPECT_EQ(status["state"], "stopped") << status["session"].dump();
+    EXPECT_EQ(status["session"]["stop_reason"], "requested") << status["session"].dump();
+  }
+  const auto next = daemon->post("/start", "{}");
+  EXPECT_EQ(next.status, 201) << next.body;
+}
+
+// A run killed outright (SIGKILL, a crash) cannot stop its session: the session's duration_s,
+// the run's --timeout and the margin --help names, stops it in the daemon. The timeout is long
+// enough that the kill comes before the run's own /stop.
+TEST_F(Rig, AKilledRunsSessionStopsByItselfAtTheRunsTimeoutAndItsMargin) {
+  auto daemon = rig_daemon("sim:rate=50,seed=24", config());
+  const pid_t pid =
+      spawn(rig_run(*daemon, {"--until-coverage", "1", "--timeout", "3", "--quiet"}), dir_.path());
+  ASSERT_TRUE(wait_until([&] { return daemon->status().value("state", "") == "collecting"; }, 30s));
+  kill(pid, SIGKILL);
+  EXPECT_EQ(finish(pid, dir_.path()).exit_code, 128 + SIGKILL);
+  const json started = daemon->status()["session"];
+  EXPECT_EQ(started["duration_s"], 8) << started.dump();
+  // --help's columns wrap the sentence anywhere: read as words.
+  std::istringstream words(run({MAGCAL_PATH, "run", "--help"}, dir_.path()).out);
+  std::string help;
+  for (std::string word; words >> word;) help += word + " ";
+  EXPECT_NE(help.find("duration_s is S + 5,"), std::string::npos) << help;
+  ASSERT_TRUE(wait_until([&] { return daemon->status().value("state", "") == "stopped"; }, 60s))
+      << daemon->status()["session"].dump();
+  EXPECT_EQ(daemon->status()["session"]["stop_reason"], "duration");
 }
 
 namespace {
@@ -917,7 +963,7 @@ TEST_F(Rig, MagcalRunVerifiesItsOwnFitNotOneAnotherClientMadeMeanwhile) {
   constexpr std::uint64_t kPartial = 100;
   bridge.send(rig.pty, static_cast<int>(kPartial));
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) >= kPartial; }, 30s))
-      << daemon->status().dump();
+      << daemon->status()["session"].dump();
   const auto other = daemon->post("/fit");  // of the collecting second rotation
   ASSERT_EQ(other.status, 200) << other.body;
   ASSERT_EQ(other.json()["session_id"], seen.back());
@@ -926,7 +972,8 @@ TEST_F(Rig, MagcalRunVerifiesItsOwnFitNotOneAnotherClientMadeMeanwhile) {
   ASSERT_TRUE(during.is_object());
   ASSERT_EQ(during.value("id", ""), seen.back());
   ASSERT_EQ(during.value("state", ""), "collecting") << during.dump();
-  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, rig.pty, seen.back())) << daemon->status().dump();
+  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, rig.pty, seen.back()))
+      << daemon->status()["session"].dump();
   const RunResult r = finish(rig.pid, dir_.path());
   const json reply = json::parse(r.out);
   EXPECT_EQ(reply["calibration_source"]["session_id"], seen.front()) << r.out;
@@ -1198,7 +1245,8 @@ TEST_F(Rig, MagcalRunVerifyFailsAFieldMismatchEvenWithoutLimits) {
   ASSERT_NO_FATAL_FAILURE(start_bridged_verify_run(rig, unit, config(), dir_.path()));
   const auto& daemon = rig.daemon;
   const std::vector<std::string>& seen = rig.seen;
-  ASSERT_TRUE(turn_until_stopped(*daemon, weak, rig.pty, seen.back())) << daemon->status().dump();
+  ASSERT_TRUE(turn_until_stopped(*daemon, weak, rig.pty, seen.back()))
+      << daemon->status()["session"].dump();
   const RunResult r = finish(rig.pid, dir_.path());
   EXPECT_EQ(r.exit_code, 3) << r.err;
   EXPECT_NE(r.err.find("acceptance failed: field_mismatch"), std::string::npos) << r.err;

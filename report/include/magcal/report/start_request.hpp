@@ -17,6 +17,10 @@ bool valid_label(std::string_view label);
 // What a label must be, completing "label must be ...".
 std::string label_rule();
 
+// The longest session duration_s, in seconds: a week, far past any rotation, so a number that is
+// not one (milliseconds given as seconds) is refused.
+inline constexpr double kMaxSessionDurationS = 7 * 86400;
+
 // A coverage fraction in (0, 1]: 0 would stop at the first sample, above 1 never.
 bool valid_auto_stop_coverage(double fraction);
 // What an auto-stop coverage must be, completing "auto_stop_coverage must be ...".
