@@ -4,9 +4,12 @@
 
 #include <regex>
 #include <set>
+#include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
+#include "magcal/cli/daemon_rows.hpp"
 #include "magcal/cli/option_table.hpp"
 
 namespace {
@@ -147,3 +150,47 @@ TEST(OptionTable, AUsageErrorPrintsTheMessageTheUsageLineAndWhereToLook) {
 }
 
 }  // namespace
+
+// --daemon takes magcald's root as http://HOST:PORT, with a trailing '/' or no scheme as typed
+// by hand; a path, query, other scheme or bad port is refused with the reason, never handed to
+// the HTTP client, which read them as part of the host and said only "Connection".
+TEST(DaemonUrl, TakesTheRootWithATrailingSlashAndRefusesAPathQueryOrOtherScheme) {
+  using magcal::cli::daemon_base_url;
+  const std::vector<std::pair<std::string, std::string>> taken = {
+      {"http://127.0.0.1:8750", "http://127.0.0.1:8750"},
+      {"http://127.0.0.1:8750/", "http://127.0.0.1:8750"},
+      {"HTTP://rig-3:8750/", "http://rig-3:8750"},
+      {"127.0.0.1:8750", "http://127.0.0.1:8750"},
+      {"http://[::1]:8750/", "http://[::1]:8750"},
+      {"http://localhost", "http://localhost"},
+  };
+  for (const auto& [given, base] : taken) EXPECT_EQ(daemon_base_url(given), base) << given;
+  const std::vector<std::pair<std::string, std::string>> refused = {
+      {"http://127.0.0.1:8750/status", "'/status' is a path or query"},
+      {"http://127.0.0.1:8750/?x=1", "'/?x=1' is a path or query"},
+      {"http://127.0.0.1:8750?x=1", "'?x=1' is a path or query"},
+      {"http://127.0.0.1:8750//", "'//' is a path or query"},
+      {"https://127.0.0.1:8750", "the scheme 'https' is not http"},
+      {"ftp://127.0.0.1:8750", "the scheme 'ftp' is not http"},
+      {"http://127.0.0.1:0", "the port '0' is not 1 to 65535"},
+      {"http://127.0.0.1:99999", "the port '99999' is not 1 to 65535"},
+      {"http://127.0.0.1:", "the port '' is not 1 to 65535"},
+      {"http://127.0.0.1:87a0", "the port '87a0' is not 1 to 65535"},
+      {"http://:8750", "no host"},
+      {"http://", "no host"},
+      {"", "no host"},
+      {"http://user@127.0.0.1:8750", "a user name goes in --token-file"},
+      {"http://::1:8750", "an IPv6 address goes in brackets"},
+      {"http://[::1:8750", "no ']' after '['"},
+  };
+  for (const auto& [given, why] : refused) {
+    try {
+      daemon_base_url(given);
+      ADD_FAILURE() << given << " was taken";
+    } catch (const std::invalid_argument& error) {
+      const std::string text = error.what();
+      EXPECT_EQ(text.rfind("is not http://HOST:PORT", 0), 0u) << text;
+      EXPECT_NE(text.find(why), std::string::npos) << given << ": " << text;
+    }
+  }
+}

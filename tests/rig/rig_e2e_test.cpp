@@ -370,6 +370,51 @@ TEST_F(Rig, CtrlCStopsTheSessionCleanly) {
   EXPECT_EQ(daemon->get("/result").status, 404);  // no fit after an interrupt
 }
 
+// A trailing '/' on --daemon was read as part of the host and reported as "Connection" with the
+// daemon up; a path, query or other scheme is a usage error naming the form, before any
+// session; a daemon that is not there is said in words.
+TEST_F(Rig, DaemonUrlTakesATrailingSlashRefusesAPathAndSaysInWordsWhatFailed) {
+  auto daemon = rig_daemon("sim:rate=500,seed=21", config());
+  const std::string url = "http://127.0.0.1:" + std::to_string(daemon->port());
+  const auto ran = run({MAGCAL_PATH, "run", "--daemon", url + "/", "--until-coverage", "0.9",
+                        "--timeout", "60", "--quiet"},
+                       dir_.path());
+  EXPECT_EQ(ran.exit_code, 0) << ran.err;
+  const json result = json::parse(ran.out, nullptr, false);
+  const std::string fitted = result.is_object() ? result.value("session_id", "") : "";
+  EXPECT_FALSE(fitted.empty()) << ran.out;
+  const auto verified =
+      run({MAGCAL_PATH, "verify", "--daemon", url + "/", "--calibration", "latest"}, dir_.path());
+  EXPECT_EQ(verified.exit_code, 0) << verified.err;
+  EXPECT_EQ(json::parse(verified.out, nullptr, false)["calibration_source"]["session_id"], fitted)
+      << verified.out;
+
+  const auto sessions_before = daemon->get("/sessions").body;
+  const std::vector<std::string> refused = {url + "/status", url + "/?x=1",
+                                            "https://127.0.0.1:" + std::to_string(daemon->port()),
+                                            "http://127.0.0.1:99999"};
+  for (const std::string& bad : refused) {
+    SCOPED_TRACE(bad);
+    for (const auto& args : std::vector<std::vector<std::string>>{
+             {MAGCAL_PATH, "run", "--daemon", bad, "--quiet"},
+             {MAGCAL_PATH, "verify", "--daemon", bad, "--calibration", "latest"}}) {
+      const auto r = run(args, dir_.path());
+      EXPECT_EQ(r.exit_code, 2) << r.err;
+      EXPECT_NE(r.err.find("--daemon '" + bad + "' is not http://HOST:PORT"), std::string::npos)
+          << r.err;
+      EXPECT_NE(r.err.find("--help` lists the options"), std::string::npos) << r.err;
+    }
+  }
+  EXPECT_EQ(daemon->get("/sessions").body, sessions_before);
+
+  const auto away =
+      run({MAGCAL_PATH, "run", "--daemon", "http://127.0.0.1:1/", "--quiet"}, dir_.path());
+  EXPECT_EQ(away.exit_code, 2) << away.err;
+  EXPECT_NE(away.err.find("(POST /start: could not connect: nothing listens there"),
+            std::string::npos)
+      << away.err;
+}
+
 // An ssh link that drops hangs the run up (SIGHUP); a reader of its output that goes away
 // breaks its pipe (SIGPIPE). Either once killed the run and left its session collecting, so
 // the next run was refused ALREADY_COLLECTING.
