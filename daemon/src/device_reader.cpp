@@ -78,6 +78,7 @@ void DeviceReader::start() {
     connected_ = true;
     connected_at_ = Clock::now();
     error_.reset();
+    refused_ = {};
   }
   ever_connected_ = true;
   decoder_ = protocol::make_decoder(decoder_options());
@@ -129,6 +130,7 @@ void DeviceReader::try_open() {
     connected_at_ = Clock::now();
     if (ever_connected_) ++reconnects_;
     error_.reset();
+    refused_ = {};
   }
   log::info("device " + config_.display_path + (ever_connected_ ? " reconnected" : " connected"));
   ever_connected_ = true;
@@ -194,6 +196,18 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
       current_counters_.bytes_in = ack_parser_.counters().bytes_in;
       detected_format_ = decoder_->format();
       if (!samples_.empty()) last_frame_at_ = now;
+      if (!samples_.empty()) {
+        refused_ = {};
+      } else if (after.bad_lines > before.bad_lines) {
+        const protocol::BadLines bad = decoder_->bad_lines();
+        // The stream's first bad line is this read's first when none came before it.
+        if (refused_.lines == 0) {
+          refused_.first = before.bad_lines == 0 ? bad.first : bad.last;
+          ++refused_episodes_;
+        }
+        refused_.last = bad.last;
+        refused_.lines += after.bad_lines - before.bad_lines;
+      }
       if (!samples_.empty() && samples_.back().chip) frame_chip_ = samples_.back().chip;
       was = sensor_;
       if (sensor != SensorState::unknown) sensor_ = sensor;
@@ -236,6 +250,7 @@ void DeviceReader::disconnect(const std::string& reason) {
     base_counters_ = base_counters_ + current_counters_;
     current_counters_ = {};
     error_ = "disconnected: " + reason;
+    refused_ = {};
     sensor_ = SensorState::unknown;
   }
   decoder_.reset();
@@ -307,14 +322,41 @@ DeviceStatus DeviceReader::status() const {
   }
   status.reconnects = reconnects_;
   status.error = error_;
+  if (!status.error && status.stale) status.error = refused_text();
   status.sensor = sensor_;
   status.counters = base_counters_ + current_counters_;
   return status;
 }
 
+std::optional<std::string> DeviceReader::refused_text() const {
+  if (refused_.lines == 0 || !refused_.first || !refused_.last) return std::nullopt;
+  std::string text = "every line refused: " + std::to_string(refused_.lines) +
+                     " lines and no sample for over " +
+                     std::to_string(config_.stale_after.count()) +
+                     " ms; the first: " + protocol::describe(*refused_.first);
+  if (refused_.last->line != refused_.first->line)
+    text += "; the latest: " + protocol::describe(*refused_.last);
+  return text;
+}
+
 void DeviceReader::check_stale() {
   const DeviceStatus now = status();
-  if (now.stale && !logged_stale_)
+  std::optional<std::string> refused;
+  std::uint64_t episode = 0;
+  {
+    std::lock_guard lock(status_mutex_);
+    refused = refused_text();
+    episode = refused_episodes_;
+  }
+  // Each once per episode: the next is logged after a sample (or a reconnect) ends this one,
+  // also when that came and went between two calls. Lines refused after the device went
+  // silent are said too, as their own news.
+  const bool all_refused = now.stale && refused;
+  if (all_refused && logged_refused_episode_ != episode) {
+    log::warning("device " + config_.display_path + ": " + *refused);
+    logged_refused_episode_ = episode;
+  }
+  if (now.stale && !logged_stale_ && !refused)
     log::warning("device " + config_.display_path + " is stale: no frame for " +
                  std::to_string(config_.stale_after.count()) + " ms");
   if (!now.stale && logged_stale_ && now.connected)

@@ -154,6 +154,9 @@ class DeviceReader {
   void identify_on_connect(int attempt = 0);
   void track_gain(const std::vector<protocol::Sample>& samples);
   ChipInUse chip_in_use() const;  // sample_chip(), status_mutex_ held
+  // "every line refused ..." while lines came since the last sample and none was one (a CSV of
+  // more columns, another sketch's lines), else nullopt; status_mutex_ held.
+  std::optional<std::string> refused_text() const;
 
   // One command waiting for its ack (I/O thread only).
   struct Pending {
@@ -179,6 +182,7 @@ class DeviceReader {
   std::optional<std::string> last_logged_error_;
   bool ever_connected_ = false;
   bool logged_stale_ = false;
+  std::uint64_t logged_refused_episode_ = 0;  // the last refused_episodes_ logged
   protocol::AckParser ack_parser_;            // per connection, beside decoder_
   std::vector<protocol::Ack> acks_;           // reused per read
   std::vector<std::uint8_t> sample_bytes_;    // a read without its acks, for decoder_; reused
@@ -197,6 +201,14 @@ class DeviceReader {
   std::optional<Clock::time_point> last_frame_at_;
   std::uint64_t reconnects_ = 0;
   std::optional<std::string> error_;
+  // The text lines refused since the last sample of this connection (or its start): all of a
+  // device whose lines are all refused, which otherwise shows only as stale.
+  struct RefusedLines {
+    std::uint64_t lines = 0;
+    std::optional<protocol::BadLine> first, last;
+  };
+  RefusedLines refused_;
+  std::uint64_t refused_episodes_ = 0;          // how many times refused_ began
   protocol::DecoderCounters base_counters_;     // sum over finished connections
   protocol::DecoderCounters current_counters_;  // this connection's decoder
   protocol::Format detected_format_;            // this connection's (--format's before detection)

@@ -339,11 +339,12 @@ class TextDecoder : public Decoder {
     return false;
   }
 
-  // Keeps the first bad line, and the first with more numbers than x, y, z: only these two, so
-  // the counting costs nothing after them.
+  // Keeps the first bad line, the first with more numbers than x, y, z, and the latest: fixed
+  // size, so memory stays bounded however many lines are bad.
   void note_bad(const BadLine& bad) {
     if (!bad_.first) bad_.first = bad;
     if (!bad_.first_wide && bad.numbers > 3) bad_.first_wide = bad;
+    bad_.last = bad;
   }
 
   void reject(std::size_t size) {

@@ -475,6 +475,56 @@ TEST(DeviceApi, ATextDeviceHasNoCommands) {
   EXPECT_EQ(daemon->status()["device"]["commands_unavailable"], reply.json()["error"]["message"]);
 }
 
+// A text device whose every line is refused (a logger's ax..mz CSV on an ascii port) showed
+// only as stale, with device.error null, while its lines came: /status and the log say every
+// line is refused, with the first and the latest line's reason, once per episode; a sample
+// ends the episode.
+TEST(DeviceApi, ATextDeviceWhoseLinesAreAllRefusedSaysSoWithTheLinesReasons) {
+  PtyPair pty;
+  auto daemon =
+      start_daemon({"--device", pty.slave_path(), "--format", "ascii", "--stale-after", "0.3"});
+  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 20s));
+  const auto count = [](const std::string& text, const std::string& what) {
+    std::size_t n = 0;
+    for (auto at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
+    return n;
+  };
+  const auto refused_said = [&](const std::string& what) {
+    json error;
+    const bool said = wait_until(
+        [&] {
+          error = daemon->status()["device"]["error"];
+          return error.is_string() && error.get<std::string>().find(what) != std::string::npos;
+        },
+        20s);
+    return said ? error.get<std::string>() : error.dump();
+  };
+  pty.write("ax,ay,az,mx,my,mz\n");
+  for (int i = 0; i < 50; ++i) pty.write("-0.0969686,0.148642,-1.02146,-0.13622,0.2737,-0.17\n");
+  const std::string error = refused_said("every line refused: 51 lines");
+  EXPECT_NE(error.find("the first: line 1: no number on it (a header or a message)"),
+            std::string::npos)
+      << error;
+  EXPECT_NE(error.find("the latest: line 51: 6 numbers, where a line holds 3 (x, y, z)"),
+            std::string::npos)
+      << error;
+  EXPECT_TRUE(daemon->status()["device"]["stale"].get<bool>());
+  EXPECT_TRUE(wait_until([&] { return count(daemon->log_text(), "every line refused") == 1; }, 20s))
+      << daemon->log_text();
+  for (int i = 0; i < 10; ++i) pty.write("1,2,3,4,5,6\n");
+  refused_said("every line refused: 61 lines");
+
+  pty.write("1,-1,2\n");  // a sample
+  EXPECT_TRUE(wait_until([&] { return daemon->status()["device"]["error"].is_null(); }, 20s))
+      << daemon->status()["device"].dump();
+  pty.write("1,2,3,4\n");
+  const std::string again = refused_said("every line refused: 1 lines");
+  EXPECT_NE(again.find("the first: line 63: 4 numbers"), std::string::npos) << again;
+  EXPECT_TRUE(wait_until([&] { return count(daemon->log_text(), "every line refused") == 2; }, 20s))
+      << daemon->log_text();
+  EXPECT_EQ(count(daemon->log_text(), "every line refused"), 2u) << daemon->log_text();
+}
+
 // A device that prints text lines and also answers the bridge's commands: magcald (format
 // auto) sends identify on connect, the device prints lines, answers between two of them, and
 // prints more. The ack is taken out before the text decoder: no bad line, every line a sample,

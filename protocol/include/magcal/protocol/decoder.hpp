@@ -156,11 +156,12 @@ struct BadLine {
   unsigned char byte = 0;   // non_text_byte: the byte
 };
 
-// The first bad line of a stream, and the first holding more than three numbers (a CSV of more
-// columns than x, y, z), each when there is one.
+// The first bad line of a stream, the first holding more than three numbers (a CSV of more
+// columns than x, y, z) and the latest, each when there is one.
 struct BadLines {
   std::optional<BadLine> first;
   std::optional<BadLine> first_wide;
+  std::optional<BadLine> last;  // what the stream sends now (magcald's every-line-refused)
 };
 
 // "line 2: 9 numbers, where a line holds 3 (x, y, z)" and the like.
