@@ -66,8 +66,8 @@ constexpr const char* kRunAbout =
     "verify, or the export refused (the daemon's code on stderr); 2 error; Ctrl-C, SIGTERM or\n"
     "a hang-up (SIGHUP, SIGPIPE) stops the session and exits 2. With --until-pass the status\n"
     "is the last attempt's; a refusal of the fit, the verification or the export that does\n"
-    "not depend on the samples (the setup's: an option, the prior, the units) ends the run at\n"
-    "once, exit 1:";
+    "not depend on the samples (the setup's: an option, the prior, the units)\n"
+    "ends the run at once, exit 1:";
 
 // Set by SIGINT, SIGTERM, SIGHUP (the ssh link or terminal dropped) and SIGPIPE (the reader of
 // the run's output went away): the wait loop notices it within one poll and stops the session,
