@@ -1589,7 +1589,26 @@ class LineStream {
       discarding_ = false;
       return;
     }
-    reader_.feed(text, line_number_);
+    try {
+      reader_.feed(text, line_number_);
+    } catch (const SampleFileError& error) {
+      throw with_binary_hint(error, text);
+    }
+  }
+
+  // The error path only: a line of this error holding control bytes (NUL, ...) is most likely
+  // a binary bridge capture given as text, whose "is not a number" says nothing of what to do.
+  SampleFileError with_binary_hint(const SampleFileError& error, std::string_view text) const {
+    const bool control = std::any_of(text.begin(), text.end(), [](char c) {
+      const auto byte = static_cast<unsigned char>(c);
+      return (byte < 0x20 && c != '\t' && c != '\r') || byte == 0x7f;
+    });
+    if (error.line() != line_number_ || !control) return error;
+    return SampleFileError(error.line(),
+                           std::string(error.what()) +
+                               "; the line holds bytes that are not text: this looks like a "
+                               "binary capture of the bridge, which `magcal decode FILE | "
+                               "magcal fit -` reads");
   }
 
   // A full buffer without a newline: malformed, or skipped up to its newline with skip_bad.

@@ -364,6 +364,30 @@ TEST(SampleFile, NamesTheLineAndTheProblemOfAMalformedLine) {
   }
 }
 
+// A bad line holding control bytes (a binary capture read as text) says to decode the file
+// first; a bad line of text does not.
+TEST(SampleFile, ABadLineOfControlBytesNamesABinaryCaptureAndTheDecodePipe) {
+  using namespace std::string_literals;  // the lines hold NUL bytes
+  const std::string hint = "this looks like a binary capture of the bridge, which `magcal decode";
+  // The second as magcal-sim's capture: line 1 is taken for a header, line 2 is too short.
+  for (const std::string& text :
+       {"1 2 3\n\xa5\x5a\x00\x01 \x34\x01\n"s, "\xa5\x5a\x01\n\x00\x00\x00\x01\n"s}) {
+    try {
+      read(text);
+      ADD_FAILURE() << "no error";
+    } catch (const SampleFileError& error) {
+      EXPECT_NE(std::string(error.what()).find(hint), std::string::npos) << error.what();
+      EXPECT_EQ(error.line(), 2u) << error.what();
+    }
+  }
+  try {
+    read("1 2 3\n4\tfive 6\n");
+    ADD_FAILURE() << "no error";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(std::string(error.what()).find("binary"), std::string::npos) << error.what();
+  }
+}
+
 TEST(SampleFile, SkipBadSkipsAndCountsMalformedLines) {
   const SampleFile file =
       read("x y z\n1 2 3\n1 abc 3\n4 5\nnan 1 1\n\n# note\n4 5 6\n1 2 1e999\n7 8 9\n", {}, true);

@@ -170,6 +170,35 @@ TEST_F(SimProcess, DecodeCountsTheFrameTheEndOfACaptureCutOff) {
   EXPECT_NE(d.counters.find("\"truncated_bytes\": 3}"), std::string::npos) << d.counters;
 }
 
+// A bridge capture given to magcal fit as if it were text said only that a field of NUL bytes
+// is not a number: the message names a binary capture and the pipe that reads it, which does.
+TEST_F(SimProcess, FitOfABinaryCaptureSaysToDecodeItFirstAndThatPipeFits) {
+  ASSERT_EQ(
+      run({kSim, "--rate", "0", "--count", "2000", "--seed", "5", "--output", path("cap.bin")}), 0);
+  SpawnOptions io;
+  io.stdout_path = path("fit.json");
+  io.stderr_path = path("fit.err");
+  EXPECT_EQ(run({kMagcal, "fit", path("cap.bin")}, io), 2);
+  const std::string err = read_text(path("fit.err"));
+  EXPECT_NE(err.find("this looks like a binary capture of the bridge, which `magcal decode FILE | "
+                     "magcal fit -` reads"),
+            std::string::npos)
+      << err;
+  const Decoded d = decode({path("cap.bin")});
+  ASSERT_EQ(d.status, 0) << d.counters;
+  io.stdin_path = path("decoded.txt");
+  EXPECT_EQ(run({kMagcal, "fit", "-"}, io), 0) << read_text(path("fit.err"));
+  // A text file's bad line is not called binary.
+  {
+    std::ofstream text(path("bad.txt"));
+    text << "1 2 3\n4 five 6\n";
+  }
+  io.stdin_path.clear();
+  EXPECT_EQ(run({kMagcal, "fit", path("bad.txt")}, io), 2);
+  EXPECT_EQ(read_text(path("fit.err")).find("binary"), std::string::npos)
+      << read_text(path("fit.err"));
+}
+
 // ascii lines come out as sent; MotionCal's integers of 0.1 uT come out in uT, each the double
 // nearest a tenth of what was sent, as the counters' "units" say.
 TEST_F(SimProcess, TextStreamsDecodeExactly) {
