@@ -76,6 +76,7 @@ void DeviceReader::start() {
   {
     std::lock_guard lock(status_mutex_);
     connected_ = true;
+    ++connection_;
     connected_at_ = Clock::now();
     error_.reset();
     refused_ = {};
@@ -96,11 +97,23 @@ void DeviceReader::close_port() {
 void DeviceReader::stop() {
   stopping_ = true;
   reopen_timer_.cancel();
-  fail_pending();
+  fail_pending(CommandResult::Outcome::stopping);
   close_port();
-  std::lock_guard lock(status_mutex_);
-  connected_ = false;
-  error_ = "stopping";
+  {
+    std::lock_guard lock(status_mutex_);
+    connected_ = false;
+    error_ = "stopping";
+  }
+  // The commands still on their way to the I/O thread: it may never run them now.
+  std::map<std::uint64_t, std::promise<CommandResult>> unstarted;
+  {
+    std::lock_guard lock(requests_mutex_);
+    requests_closed_ = true;
+    unstarted.swap(requests_);
+  }
+  CommandResult stopped;
+  stopped.outcome = CommandResult::Outcome::stopping;
+  for (auto& [id, promise] : unstarted) promise.set_value(stopped);
 }
 
 void DeviceReader::try_open() {
@@ -127,6 +140,7 @@ void DeviceReader::try_open() {
   {
     std::lock_guard lock(status_mutex_);
     connected_ = true;
+    ++connection_;
     connected_at_ = Clock::now();
     if (ever_connected_) ++reconnects_;
     error_.reset();
@@ -233,7 +247,7 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
 }
 
 void DeviceReader::disconnect(const std::string& reason) {
-  fail_pending();
+  fail_pending(CommandResult::Outcome::disconnected);
   close_port();
   ack_parser_ = {};
   last_gain_.reset();
@@ -371,21 +385,60 @@ namespace magcal::daemon {
 std::future<CommandResult> DeviceReader::send_command(protocol::Command command,
                                                       std::vector<std::uint8_t> args,
                                                       std::chrono::milliseconds timeout) {
-  auto promise = std::make_shared<std::promise<CommandResult>>();
-  std::future<CommandResult> future = promise->get_future();
-  asio::post(io_, [this, command, args = std::move(args), timeout, promise] {
-    start_command(command, args, timeout,
-                  [promise](CommandResult result) { promise->set_value(std::move(result)); });
+  std::promise<CommandResult> promise;
+  std::future<CommandResult> future = promise.get_future();
+  std::optional<std::uint64_t> connection;
+  {
+    std::lock_guard lock(status_mutex_);
+    if (connected_) connection = connection_;
+  }
+  // Refused here when it cannot be sent: no handler of the I/O thread has to run for it.
+  CommandResult refused;
+  std::uint64_t id = 0;
+  {
+    std::lock_guard lock(requests_mutex_);
+    if (requests_closed_) {
+      refused.outcome = CommandResult::Outcome::stopping;
+    } else if (!connection) {
+      refused.outcome = CommandResult::Outcome::disconnected;
+    } else {
+      id = next_request_++;
+      requests_.emplace(id, std::move(promise));
+    }
+  }
+  if (id == 0) {
+    promise.set_value(refused);
+    return future;
+  }
+  asio::post(io_, [this, command, args = std::move(args), timeout, connection, id] {
+    start_command(command, args, timeout, *connection,
+                  [this, id](CommandResult result) { answer(id, std::move(result)); });
   });
   return future;
 }
 
+void DeviceReader::answer(std::uint64_t id, CommandResult result) {
+  std::promise<CommandResult> promise;
+  {
+    std::lock_guard lock(requests_mutex_);
+    const auto found = requests_.find(id);
+    if (found == requests_.end()) return;  // stop() ended it
+    promise = std::move(found->second);
+    requests_.erase(found);
+  }
+  promise.set_value(std::move(result));
+}
+
 void DeviceReader::start_command(protocol::Command command, const std::vector<std::uint8_t>& args,
-                                 std::chrono::milliseconds timeout,
+                                 std::chrono::milliseconds timeout, std::uint64_t connection,
                                  std::function<void(CommandResult)> done) {
   CommandResult refused;
   refused.outcome = CommandResult::Outcome::disconnected;
-  if (stopping_ || !stream_.is_open() || args.size() > MAGCAL_CMD_MAX_ARGS) return done(refused);
+  if (stopping_) refused.outcome = CommandResult::Outcome::stopping;
+  // connection_ is written only on this thread: read without the lock.
+  if (stopping_ || !stream_.is_open() || connection != connection_ ||
+      args.size() > MAGCAL_CMD_MAX_ARGS)
+    return done(refused);
   if (pending_.size() >= kMaxPending) {
     refused.outcome = CommandResult::Outcome::timeout;  // busy: as good as no answer
     return done(refused);
@@ -486,7 +539,7 @@ void DeviceReader::on_acks(const std::vector<protocol::Ack>& acks) {
   send_unsent();
 }
 
-void DeviceReader::fail_pending() {
+void DeviceReader::fail_pending(CommandResult::Outcome outcome) {
   auto pending = std::move(pending_);
   pending_.clear();
   unsent_.clear();
@@ -495,7 +548,7 @@ void DeviceReader::fail_pending() {
   for (auto& [sequence, command] : pending) {
     command.timer->cancel();
     CommandResult result;
-    result.outcome = CommandResult::Outcome::disconnected;
+    result.outcome = outcome;
     command.done(result);
   }
 }
@@ -504,7 +557,7 @@ void DeviceReader::identify_on_connect(int attempt) {
   // Text formats have no commands; `automatic` may still be a binary bridge.
   if (config_.format != protocol::Format::binary && config_.format != protocol::Format::automatic)
     return;
-  start_command(protocol::Command::identify, {}, kIdentifyTimeout,
+  start_command(protocol::Command::identify, {}, kIdentifyTimeout, connection_,
                 [this, attempt](CommandResult result) {
                   if (result.outcome != CommandResult::Outcome::timeout) return;  // on_acks kept it
                   if (attempt + 1 < kIdentifyAttempts) return identify_on_connect(attempt + 1);

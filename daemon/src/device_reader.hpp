@@ -80,6 +80,7 @@ struct CommandResult {
     answered,      // an ack or NAK came: `ack`
     timeout,       // no answer within the timeout
     disconnected,  // the device is not open, or went away before the answer
+    stopping,      // magcald is stopping: the reader closed the device (or is closing it)
   };
   Outcome outcome = Outcome::timeout;
   std::optional<protocol::Ack> ack;
@@ -106,7 +107,9 @@ class DeviceReader {
   // First open attempt, synchronously. An absent device, and one held by another process, is
   // waited for (the error shows in status()); never throws SerialOpenError.
   void start();
-  // Closes the port and stops reconnecting (I/O thread).
+  // Closes the port and stops reconnecting (I/O thread). Every command asked and not yet answered
+  // ends `stopping` at once, also one still on its way to the I/O thread, and so does every
+  // command asked after it.
   void stop();
   // Thread-safe snapshot for /status and /metrics.
   DeviceStatus status() const;
@@ -124,7 +127,9 @@ class DeviceReader {
   // Commands (protocol/FORMAT.md). Any thread may ask; the I/O thread writes the frame without
   // blocking (a queue and async_write) and matches the ack by sequence number in its read
   // handler, so the serial read loop never waits. The future is ready on the answer, the
-  // timeout or a disconnect.
+  // timeout, a disconnect or stop(). A command belongs to the connection open when it is asked:
+  // asked while none is, it ends `disconnected` at once, and one whose connection ended before
+  // the I/O thread took it is never written to the next.
   std::future<CommandResult> send_command(protocol::Command command, std::vector<std::uint8_t> args,
                                           std::chrono::milliseconds timeout);
   // What identify said on this connection (asked at every connect), nullopt before an answer.
@@ -145,12 +150,17 @@ class DeviceReader {
   bool units_refused();
   void close_port();  // clears TIOCEXCL, closes (no-op when closed)
   // I/O thread: queue a command frame, with `done` called once (answer, timeout, disconnect).
+  // `connection` is the one it was asked on; another one (or none) open now refuses it.
   void start_command(protocol::Command command, const std::vector<std::uint8_t>& args,
-                     std::chrono::milliseconds timeout, std::function<void(CommandResult)> done);
+                     std::chrono::milliseconds timeout, std::uint64_t connection,
+                     std::function<void(CommandResult)> done);
+  // Ends request `id` with `result` unless stop() or an earlier result ended it (any thread).
+  void answer(std::uint64_t id, CommandResult result);
   void send_unsent();  // hands queued commands to the writer while the bridge can hold them
   void write_next();
   void on_acks(const std::vector<protocol::Ack>& acks);
-  void fail_pending();  // disconnect: every pending command ends `disconnected`
+  // Disconnect or stop: every pending command ends with `outcome`.
+  void fail_pending(CommandResult::Outcome outcome);
   void identify_on_connect(int attempt = 0);
   void track_gain(const std::vector<protocol::Sample>& samples);
   ChipInUse chip_in_use() const;  // sample_chip(), status_mutex_ held
@@ -195,8 +205,17 @@ class DeviceReader {
   std::optional<std::uint8_t> last_gain_;
   bool logged_units_refusal_ = false;  // this connection's
 
+  // The commands other threads asked that have no result yet, so stop() can end each at once:
+  // one still posted to the I/O thread would else wait out its caller's bound, as the I/O thread
+  // that stops waits for the HTTP workers (which wait for these) and runs no more handlers.
+  std::mutex requests_mutex_;
+  bool requests_closed_ = false;  // stop() ran: every command ends `stopping` when asked
+  std::uint64_t next_request_ = 1;
+  std::map<std::uint64_t, std::promise<CommandResult>> requests_;
+
   mutable std::mutex status_mutex_;  // guards the fields below (read by HTTP workers)
   bool connected_ = false;
+  std::uint64_t connection_ = 0;  // counts the opens: which connection is (or was last) open
   Clock::time_point connected_at_{};
   std::optional<Clock::time_point> last_frame_at_;
   std::uint64_t reconnects_ = 0;

@@ -97,6 +97,10 @@ std::optional<Reply> DeviceRoutes::ask(protocol::Command command, std::vector<st
   switch (result.outcome) {
     case CommandResult::Outcome::disconnected:
       return api_error(503, ApiError::device_unavailable, "the device is not connected");
+    case CommandResult::Outcome::stopping:
+      return api_error(
+          503, ApiError::device_unavailable,
+          "magcald is stopping: the device is closed and " + name + " was not answered");
     case CommandResult::Outcome::timeout:
       return api_error(504, ApiError::bridge_timeout,
                        "the bridge did not answer " + name + " within " +

@@ -9,7 +9,7 @@ gtest_discover_tests(daemon_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120
 
 add_executable(daemon_unit_test unit_test.cpp)
 target_link_libraries(daemon_unit_test
-  PRIVATE magcald_core magcal_test_files GTest::gtest_main magcal_warnings)
+  PRIVATE magcald_core magcal_test_support magcal_test_files GTest::gtest_main magcal_warnings)
 target_compile_definitions(daemon_unit_test PRIVATE
   MAGCAL_DAEMON_README="${PROJECT_SOURCE_DIR}/daemon/README.md"
   MAGCAL_API_MD="${PROJECT_SOURCE_DIR}/web/API.md")

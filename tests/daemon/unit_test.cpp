@@ -3,7 +3,9 @@
 #include <gtest/gtest.h>
 #include <algorithm>
 
+#include <poll.h>
 #include <unistd.h>
+#include "daemon_harness.hpp"
 #include "temp_dir.hpp"
 #include "text_files.hpp"
 
@@ -12,6 +14,7 @@
 #include <ctime>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <optional>
 #include <sstream>
 #include <thread>
@@ -24,6 +27,7 @@
 #include "live_fit.hpp"
 #include "log.hpp"
 #include "magcal/fit/fit.hpp"
+#include "magcal/protocol/command.hpp"
 #include "options.hpp"
 #include "sample_chunks.hpp"
 #include "session.hpp"
@@ -386,6 +390,96 @@ TEST(LiveFit, DestroyedDuringAnHourLongWaitItEndsWithoutWaitingItOut) {
   }
   stopper.join();
   delete parts;
+}
+
+// The command frames magcald wrote to `pty`'s slave so far (none waits to be read).
+std::vector<magcal::protocol::CommandFrame> commands_written(magcal::testing::PtyPair& pty) {
+  std::vector<magcal::protocol::CommandFrame> frames;
+  magcal::protocol::CommandParser parser;
+  struct pollfd ready {};
+  ready.fd = pty.master_fd();
+  ready.events = POLLIN;
+  while (::poll(&ready, 1, 0) == 1 && (ready.revents & POLLIN) != 0) {
+    std::uint8_t buffer[256];
+    const ssize_t n = ::read(pty.master_fd(), buffer, sizeof buffer);
+    if (n <= 0) break;
+    parser.feed(buffer, static_cast<std::size_t>(n), frames);
+  }
+  return frames;
+}
+
+bool ready_now(const std::future<CommandResult>& future) {
+  return future.wait_for(std::chrono::seconds(0)) == std::future_status::ready;
+}
+
+// The SIGTERM handler stops the reader on the I/O thread and then waits for the HTTP workers,
+// so a command still posted to that thread is never run: the stop itself must end it. Here the
+// test is the I/O thread, and the command is posted and not yet run when the stop comes.
+TEST(DeviceReader, ACommandQueuedWhenTheReaderStopsEndsAtOnceAndNoneCanBeQueuedAfter) {
+  const TempDir dir("magcald-unit");
+  SessionStore store(dir.path());
+  store.load();
+  magcal::testing::PtyPair pty;
+  DeviceConfig config;
+  config.path = config.display_path = pty.slave_path();
+  config.format = magcal::protocol::Format::binary;
+  boost::asio::io_context io;
+  DeviceReader device(io, config, store);
+  device.start();
+  ASSERT_TRUE(device.status().connected) << device.status().error.value_or("");
+  ASSERT_EQ(commands_written(pty).size(), 1u);  // the identify of the connect
+  // An hour: only the stop can end it within the test.
+  auto queued = device.send_command(magcal::protocol::Command::identify, {}, std::chrono::hours(1));
+  device.stop();
+  ASSERT_TRUE(ready_now(queued)) << "a command queued before the stop waits for its timeout";
+  EXPECT_EQ(queued.get().outcome, CommandResult::Outcome::stopping);
+  auto late = device.send_command(magcal::protocol::Command::identify, {}, std::chrono::hours(1));
+  ASSERT_TRUE(ready_now(late)) << "a command asked after the stop waits for its timeout";
+  EXPECT_EQ(late.get().outcome, CommandResult::Outcome::stopping);
+  io.poll();  // the posted command runs now: it is ended already and is not sent
+  EXPECT_TRUE(commands_written(pty).empty());
+}
+
+// Unplugged and plugged in again at the same path: a command asked in between belongs to no
+// connection, so it ends at once, and the device plugged in next gets only its own identify.
+TEST(DeviceReader, ACommandAskedWhileUnpluggedEndsAtOnceAndIsNotWrittenToTheNextDevice) {
+  const TempDir dir("magcald-unit");
+  SessionStore store(dir.path());
+  store.load();
+  auto old_port = std::make_unique<magcal::testing::PtyPair>();
+  const fs::path link = dir.path() / "magcal-bridge";  // the udev rule's link
+  fs::create_symlink(old_port->slave_path(), link);
+  DeviceConfig config;
+  config.path = config.display_path = link.string();
+  config.format = magcal::protocol::Format::binary;
+  boost::asio::io_context io;
+  DeviceReader device(io, config, store);
+  device.start();
+  ASSERT_TRUE(device.status().connected) << device.status().error.value_or("");
+  const auto run_until = [&](auto condition) {
+    return magcal::testing::wait_until(
+        [&] {
+          io.run_one_for(std::chrono::milliseconds(10));
+          return condition();
+        },
+        std::chrono::seconds(20));
+  };
+  old_port->close_master();
+  ASSERT_TRUE(run_until([&] { return !device.status().connected; }));
+  magcal::testing::PtyPair new_port;
+  fs::remove(link);
+  fs::create_symlink(new_port.slave_path(), link);
+
+  auto asked = device.send_command(magcal::protocol::Command::self_test, {}, std::chrono::hours(1));
+  ASSERT_TRUE(ready_now(asked)) << "a command asked while unplugged waits for the I/O thread";
+  EXPECT_EQ(asked.get().outcome, CommandResult::Outcome::disconnected);
+
+  ASSERT_TRUE(run_until([&] { return device.status().connected; }));
+  io.poll();
+  const auto written = commands_written(new_port);
+  ASSERT_EQ(written.size(), 1u);
+  EXPECT_EQ(written[0].command, MAGCAL_CMD_IDENTIFY);  // the connect's, not the self-test
+  device.stop();
 }
 
 TEST(SessionStore, LimitsStopWithTheirReason) {
