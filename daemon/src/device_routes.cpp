@@ -88,8 +88,8 @@ std::optional<Reply> DeviceRoutes::commands_unavailable() const {
 std::optional<Reply> DeviceRoutes::ask(protocol::Command command, std::vector<std::uint8_t> args,
                                        CommandResult& result) {
   auto future = device_.send_command(command, std::move(args), kCommandTimeout);
-  // The reader always completes it (answer, timeout, disconnect); the margin covers a busy I/O
-  // thread, and a future never completed is a timeout too.
+  // The reader always completes it (answer, timeout, disconnect, stop); the margin covers a busy
+  // I/O thread, and a future never completed is a timeout too.
   if (future.wait_for(kCommandTimeout + std::chrono::seconds(2)) != std::future_status::ready)
     return api_error(504, ApiError::bridge_timeout, "the bridge did not answer in time");
   result = future.get();

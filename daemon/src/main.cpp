@@ -332,7 +332,9 @@ int run(const Options& options, const std::vector<std::string>& args) {
                 "; stopping");
     stop_requested = true;
     sd_notify("STOPPING=1");
-    device.stop();  // stop reading first, so what is flushed is final
+    // Stop reading first, so what is flushed is final; it also ends the commands queued for this
+    // thread, whose HTTP workers server->stop() waits for.
+    device.stop();
     if (sim) sim->stop();
     housekeeping.stop();
     store.flush();

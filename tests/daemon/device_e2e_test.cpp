@@ -3,10 +3,12 @@
 // or the test itself playing a bridge on a pty (one that answers only what the test lets it).
 #include <gtest/gtest.h>
 #include <poll.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
+#include <csignal>
 #include <ctime>
 #include <deque>
 #include <filesystem>
@@ -464,6 +466,33 @@ TEST(DeviceApi, ConcurrentCommandsNeverOverrunTheBridgesReceiveBuffer) {
   EXPECT_TRUE(all) << "answered " << answered << " of " << kClients;
   EXPECT_LE(most_unanswered_bytes, kHeld);
   for (auto& client : clients) EXPECT_EQ(client.get().status, 200);
+}
+
+// SIGTERM while a GET /device waits for a bridge that does not answer: the stop ends the
+// command at once with its own reason (not a timeout, not "not connected"), the reply is sent,
+// and the stop does not wait for the command's bound.
+TEST(DeviceApi, SigtermWithACommandInFlightAnswersItAsStoppingAndExitsCleanly) {
+  PtyPair pty;
+  auto daemon = start_daemon({"--device", pty.slave_path(), "--format", "binary"});
+  PlayedBridge bridge;
+  ASSERT_TRUE(serve_until_known(pty, *daemon, bridge));
+  auto reply = std::async(std::launch::async, [&] { return daemon->get("/device"); });
+  std::vector<magcal::protocol::CommandFrame> commands;
+  ASSERT_TRUE(wait_for_command(pty, commands));  // its identify, left unanswered
+  const auto signalled = std::chrono::steady_clock::now();
+  daemon->send_signal(SIGTERM);
+  const auto status = daemon->wait_exit(30s);
+  const double stop_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - signalled).count();
+  ASSERT_TRUE(status) << "still running 30 s after SIGTERM";
+  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) == 0) << daemon->log_text();
+  std::printf("SIGTERM with a command in flight: stopped in %.3f s\n", stop_s);
+  const HttpResult answered = reply.get();
+  EXPECT_EQ(answered.status, 503) << answered.body;
+  const json error = answered.json()["error"];
+  EXPECT_EQ(error["code"], "DEVICE_UNAVAILABLE") << answered.body;
+  EXPECT_NE(error["message"].get<std::string>().find("stopping"), std::string::npos)
+      << answered.body;
 }
 
 TEST(DeviceApi, ATextDeviceHasNoCommands) {
