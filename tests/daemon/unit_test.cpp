@@ -392,7 +392,9 @@ TEST(LiveFit, DestroyedDuringAnHourLongWaitItEndsWithoutWaitingItOut) {
   delete parts;
 }
 
-// The command frames magcald wrote to `pty`'s slave so far (none waits to be read).
+namespace {
+
+// The command frames the reader wrote to `pty`'s slave so far, read until none waits.
 std::vector<magcal::protocol::CommandFrame> commands_written(magcal::testing::PtyPair& pty) {
   std::vector<magcal::protocol::CommandFrame> frames;
   magcal::protocol::CommandParser parser;
@@ -411,6 +413,8 @@ std::vector<magcal::protocol::CommandFrame> commands_written(magcal::testing::Pt
 bool ready_now(const std::future<CommandResult>& future) {
   return future.wait_for(std::chrono::seconds(0)) == std::future_status::ready;
 }
+
+}  // namespace
 
 // The SIGTERM handler stops the reader on the I/O thread and then waits for the HTTP workers,
 // so a command still posted to that thread is never run: the stop itself must end it. Here the
