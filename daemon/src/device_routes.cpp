@@ -88,8 +88,8 @@ std::optional<Reply> DeviceRoutes::commands_unavailable() const {
 std::optional<Reply> DeviceRoutes::ask(protocol::Command command, std::vector<std::uint8_t> args,
                                        CommandResult& result) {
   auto future = device_.send_command(command, std::move(args), kCommandTimeout);
-  // The reader always completes it (answer, timeout, disconnect); the margin covers a busy I/O
-  // thread, and a future never completed is a timeout too.
+  // The reader always completes it (answer, timeout, disconnect, stop); the margin covers a busy
+  // I/O thread, and a future never completed is a timeout too.
   if (future.wait_for(kCommandTimeout + std::chrono::seconds(2)) != std::future_status::ready)
     return api_error(504, ApiError::bridge_timeout, "the bridge did not answer in time");
   result = future.get();
@@ -97,6 +97,10 @@ std::optional<Reply> DeviceRoutes::ask(protocol::Command command, std::vector<st
   switch (result.outcome) {
     case CommandResult::Outcome::disconnected:
       return api_error(503, ApiError::device_unavailable, "the device is not connected");
+    case CommandResult::Outcome::stopping:
+      return api_error(
+          503, ApiError::device_unavailable,
+          "magcald is stopping: the device is closed and " + name + " was not answered");
     case CommandResult::Outcome::timeout:
       return api_error(504, ApiError::bridge_timeout,
                        "the bridge did not answer " + name + " within " +
