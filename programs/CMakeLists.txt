@@ -28,7 +28,7 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND NOT MAGCAL_SANITIZE AND NOT MAGCAL_T
   set(MAGCAL_CXX_RUNTIME_FIRST stdc++)
 endif()
 add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp verify_command.cpp
-  verify_options.cpp sample_chip.cpp
+  verify_options.cpp sample_chip.cpp sample_input.cpp
   accept_option.cpp client_exec.cpp stdin_stream.cpp)
 target_link_libraries(magcal PRIVATE ${MAGCAL_CXX_RUNTIME_FIRST} magcal_report magcal_input
   magcal_fit magcal_protocol magcal_file_samples magcal_warnings)

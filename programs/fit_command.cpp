@@ -28,7 +28,7 @@
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 #include "sample_chip.hpp"
-#include "stdin_stream.hpp"
+#include "sample_input.hpp"
 #include "units_option.hpp"
 
 namespace magcal::programs {
@@ -228,11 +228,6 @@ report::StoredPrior read_prior(const std::string& path) {
   }
 }
 
-input::SampleFile read_input(const FitCommandOptions& options) {
-  if (options.input == "-") return input::read_sample_file(stdin_stream(), options.file);
-  return input::read_sample_path(options.input, options.file);
-}
-
 // The driver the exports take their frame from: the chip the file names ("# chip: ..." from GET
 // /samples), read through the driver table. Says on stderr when a frame that depends on the
 // driver is a guess: no --driver and a chip the file does not name, or names only as magcald's
@@ -278,40 +273,14 @@ int run(int argc, char** argv) {
                stdout);
     return 0;
   }
-  const std::string name = options.input == "-" ? "stdin" : options.input;
-  input::SampleFile file;
   std::optional<FileSamples> file_samples;  // --low-memory: the file, read again per pass
-  try {
-    if (options.low_memory) {
-      file = file_samples.emplace(options.input, options.file).file();
-    } else {
-      file = read_input(options);
-    }
-  } catch (const input::SampleFileError& error) {
-    throw InputError(name + ": " + error.what());
-  }
-  if (file.sample_count == 0) {
-    // Never "empty" for a file with lines read past: tagged records ("Sensor: HMC5883") and
-    // labelled lines the decoder's grammar refuses look alike to a person.
-    std::string why = " (the file is empty or holds only comments)";
-    if (file.skipped_lines > 0) {
-      why = " (all " + std::to_string(file.skipped_lines) + " data lines were bad)";
-    } else if (file.ignored_lines > 0 || file.header) {
-      why = " (" + std::to_string(file.ignored_lines) +
-            " lines read past as metadata or tagged records" +
-            (file.header ? std::string(", and a header line") : std::string()) +
-            "; lines with axis labels are read as magcal decode reads them: three numbers, "
-            "labelled x, y, z or not at all, such as 'X: 12  Y: -5  Z: 300')";
-    }
-    throw InputError(name + ": no samples" + why);
-  }
-
-  apply_chip_option(file, options.chip, name);
-  for (const std::string& warning : file.warnings) {
-    std::fprintf(stderr, "magcal fit: %s: warning: %s\n", name.c_str(), warning.c_str());
-  }
+  const SampleInputOptions source{options.input, options.file, options.chip, options.fit.units};
+  SampleInput in = read_sample_input({"magcal fit", "magcal fit -"}, source,
+                                     options.low_memory ? &file_samples : nullptr);
+  const std::string& name = in.name;
+  input::SampleFile& file = in.file;
   fit::FitOptions fit_options = options.fit;
-  fit_options.units = sample_units(fit_options.units, file, name);
+  fit_options.units = in.units;
   std::optional<report::StoredPrior> prior;
   if (!options.prior.empty()) {
     prior = read_prior(options.prior);
@@ -321,8 +290,6 @@ int run(int argc, char** argv) {
       throw InputError("--prior " + options.prior + " is in " + report::to_string(prior->units) +
                        ", the samples in " + report::to_string(fit_options.units));
   }
-  const std::size_t overflow = drop_overflow_samples("magcal fit", name, file, fit_options.units,
-                                                     file_samples ? &*file_samples : nullptr);
   fit::FitOutcome outcome;
   if (prior) {
     outcome = fit::fit_with_prior(file.samples, prior->prior, fit_options);
@@ -339,8 +306,7 @@ int run(int argc, char** argv) {
     return 1;
   }
   report::ResultContext context;
-  context.skipped_lines = file.skipped_lines;
-  context.overflow = overflow;
+  context.input = in.counts;
   context.units = fit_options.units;
   if (const auto chip = export_chip(options, file, name)) {
     context.chip = report::to_string(*chip);

@@ -5,11 +5,9 @@
 // Exit status: 0 verified (with --accept: passed), 1 the samples cannot verify anything,
 // 2 a usage or input error, 3 fails --accept, 4 the calibrated field is not the calibration's.
 #include <algorithm>
-#include <cerrno>
 #include <cstdio>
 #include <cstring>
 #include <exception>
-#include <fstream>
 #include <optional>
 #include <string>
 #include <vector>
@@ -23,9 +21,7 @@
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
-#include "sample_chip.hpp"
-#include "stdin_stream.hpp"
-#include "units_option.hpp"
+#include "sample_input.hpp"
 #include "verify_options.hpp"
 
 namespace magcal::programs {
@@ -45,8 +41,10 @@ constexpr const char* kVerifyAbout =
     "calibration's target field: the samples are most likely in another unit than the\n"
     "calibration (the verification JSON is printed with \"field_mismatch\"). With --units,\n"
     "samples in uT, gauss or mG are converted to the calibration's unit; counts against a\n"
-    "field unit is an input error. Samples at the chip's overflow marker are left out,\n"
-    "counted in samples.overflow, by magcal fit's rule (see its --help; --chip as there).\n"
+    "field unit is an input error. FILE is read as magcal fit reads it (see its --help): the\n"
+    "same warnings on stderr, a file without samples the same input error, the lines\n"
+    "--skip-bad skips counted in samples.skipped_lines, and samples at the chip's overflow\n"
+    "marker left out, counted in samples.overflow, by its rule (--chip as there).\n"
     "With --daemon, magcald applies the calibration of session ID (or its newest fit) to the\n"
     "samples of --session ID (default: its current session) and judges them by its configured\n"
     "limits, overridden by --accept; the same exit statuses (3 also for its own limits), 4\n"
@@ -108,24 +106,12 @@ int run(int argc, char** argv) {
   } catch (const std::invalid_argument& error) {
     throw InputError(options.calibration + ": " + error.what());
   }
-  const std::string name = options.input == "-" ? "stdin" : options.input;
-  input::SampleFile file;
-  try {
-    if (options.input == "-") {
-      file = input::read_sample_file(stdin_stream(), options.file);
-    } else {
-      std::ifstream in(options.input);
-      if (!in) throw InputError("cannot open '" + options.input + "': " + std::strerror(errno));
-      file = input::read_sample_file(in, options.file);
-    }
-  } catch (const input::SampleFileError& error) {
-    throw InputError(name + ": " + error.what());
-  }
-  apply_chip_option(file, options.chip, name);
-  const report::Units units = sample_units(options.units, file, name);
-  // Before the conversion: a marker is a count, and only samples in counts hold one.
-  const std::size_t overflow = drop_overflow_samples("magcal verify", name, file, units);
-  to_calibration_units(file.samples, units, calibration.units, name, options.calibration);
+  const SampleInputOptions source{options.input, options.file, options.chip, options.units};
+  SampleInput in =
+      read_sample_input({"magcal verify", "magcal verify --calibration RESULT.json -"}, source);
+  const std::string& name = in.name;
+  input::SampleFile& file = in.file;
+  to_calibration_units(file.samples, in.units, calibration.units, name, options.calibration);
   const fit::VerificationOutcome outcome =
       fit::verify_calibration(file.samples, calibration.K, calibration.b, calibration.target_field);
   if (!outcome.ok()) {
@@ -135,7 +121,7 @@ int run(int argc, char** argv) {
                  outcome.refusal->code.c_str(), outcome.refusal->message.c_str());
     return 1;
   }
-  nlohmann::json result = report::verification_to_json(*outcome.result, stored, overflow);
+  nlohmann::json result = report::verification_to_json(*outcome.result, stored, in.counts);
   result["calibration_source"] = {{"file", options.calibration}};
   const bool passed =
       !options.accept || report_acceptance(result, *options.accept, "magcal verify");

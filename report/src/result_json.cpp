@@ -93,18 +93,22 @@ json result_to_json(const fit::FitResult& result, const ResultContext& context) 
       {"samples",
        {{"total", result.samples_total},
         {"used", result.samples_used},
-        {"outliers", result.outliers},
-        {"skipped_lines", context.skipped_lines},
-        {"overflow", context.overflow}}},
+        {"outliers", result.outliers}}},
       {"quality",
        {{"verdict", fit::to_string(result.verdict)},
         {"issues", issues},
         {"condition_number", checked(result.condition_number, "quality.condition_number")},
         {"relative_stddev", checked(result.relative_stddev, "quality.relative_stddev")}}},
   };
+  write_input_counts(out["samples"], context.input);
   if (context.chip) out["chip"] = *context.chip;  // the exports' default driver
   if (context.chip && context.chip_source) out["chip_source"] = to_string(*context.chip_source);
   return out;
+}
+
+void write_input_counts(json& samples, const InputCounts& counts) {
+  samples["skipped_lines"] = counts.skipped_lines;
+  samples["overflow"] = counts.overflow;
 }
 
 json error_json(const std::string& code, const std::string& message) {

@@ -135,7 +135,8 @@ AppliedCalibration calibration_from_json(const json& result) {
   return out;
 }
 
-json verification_to_json(const fit::Verification& v, const json& result, std::size_t overflow) {
+json verification_to_json(const fit::Verification& v, const json& result,
+                          const InputCounts& input) {
   std::string hit;
   hit.reserve(v.coverage.hit.size());
   for (bool region_hit : v.coverage.hit) hit.push_back(region_hit ? '1' : '0');
@@ -163,8 +164,9 @@ json verification_to_json(const fit::Verification& v, const json& result, std::s
         {"bands", fit::kCoverageBands},
         {"sectors", fit::kCoverageSectors},
         {"hit", hit}}},
-      {"samples", {{"total", v.samples}, {"overflow", overflow}}},
+      {"samples", {{"total", v.samples}}},
   };
+  write_input_counts(out["samples"], input);
   if (v.field_mismatch)
     out["field_mismatch"] = {
         {"ratio", checked(v.field_mismatch->ratio, "field_mismatch.ratio")},

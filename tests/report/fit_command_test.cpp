@@ -451,6 +451,67 @@ TEST_F(FitCommand, VerifyLeavesOutOverflowMarkersAsFitDoes) {
   }
 }
 
+// The lines of stderr that are the reader's warnings about `path`, without the program's name.
+std::vector<std::string> warnings_about(const std::string& err, const std::string& path) {
+  std::vector<std::string> warnings;
+  std::istringstream lines(err);
+  const std::string about = ": " + path + ": warning: ";
+  for (std::string line; std::getline(lines, line);) {
+    const std::size_t at = line.find(about);
+    if (at != std::string::npos) warnings.push_back(line.substr(at + 2));
+  }
+  return warnings;
+}
+
+// What magcal verify is told of a file is what magcal fit is told, by the same reader: the same
+// warnings on stderr (a torn first line kept, a header narrower than the data after metadata
+// lines, overflow markers left out), the same "no samples" reason, and the same counts of what
+// was left out in "samples"; a .gz file is read as gzip by both.
+TEST_F(FitCommand, VerifyTellsOfTheFileWhatFitTells) {
+  const RunResult fit = run({"--no-outlier-rejection", kBazhin});
+  ASSERT_EQ(fit.exit_status, 0) << fit.err;
+  const std::string calibration = write_file("result.json", fit.out).string();
+  std::string narrow_header = "Fs,50.00\nInit,60\na,b,c\n";
+  std::istringstream xyz(slurp(kBazhin));
+  for (std::string x, y, z; xyz >> x >> y >> z;) narrow_header += x + "," + y + "," + z + ",7\n";
+  narrow_header += "1,abc,3,7\n";  // skipped with --skip-bad
+  const fs::path gz = dir_ / "overflow.txt.gz";
+  magcal::testing::write_gzip(gz, with_overflow_lines("", "%X %Y %Z"));
+  const struct {
+    fs::path path;
+    std::size_t warnings, skipped_lines, overflow;
+  } cases[] = {
+      {write_file("torn.txt", "ag: 1, 2, 3\n" + labelled_capture("Mag: %X, %Y, %Z")), 1, 0, 0},
+      {write_file("narrow.csv", narrow_header), 1, 1, 0},
+      {gz, 1, 0, 3},
+  };
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.path.string());
+    const RunResult f = run({"--skip-bad", "--no-outlier-rejection", c.path.string()});
+    ASSERT_EQ(f.exit_status, 0) << f.err;
+    const RunResult v =
+        run_tool("verify", {"--skip-bad", "--calibration", calibration, c.path.string()});
+    ASSERT_EQ(v.exit_status, 0) << v.err;
+    const std::vector<std::string> warned = warnings_about(f.err, c.path.string());
+    EXPECT_EQ(warned.size(), c.warnings) << f.err;
+    EXPECT_EQ(warnings_about(v.err, c.path.string()), warned) << v.err;
+    const json fitted = json::parse(f.out).at("samples");
+    const json verified = json::parse(v.out).at("samples");
+    EXPECT_EQ(fitted.at("skipped_lines"), c.skipped_lines);
+    EXPECT_EQ(fitted.at("overflow"), c.overflow);
+    for (const char* count : {"total", "skipped_lines", "overflow"})
+      EXPECT_EQ(verified.at(count), fitted.at(count)) << count;
+  }
+  const fs::path details = write_file("details.txt", "Sensor: HMC5883\nResolution: 0.20 uT\n");
+  const RunResult f = run({details.string()});
+  const RunResult v = run_tool("verify", {"--calibration", calibration, details.string()});
+  EXPECT_EQ(f.exit_status, 2);
+  EXPECT_EQ(v.exit_status, 2);
+  const std::string why = ": no samples (2 lines read past as metadata or tagged records";
+  EXPECT_NE(f.err.find("magcal fit: " + details.string() + why), std::string::npos) << f.err;
+  EXPECT_NE(v.err.find("magcal verify: " + details.string() + why), std::string::npos) << v.err;
+}
+
 // A logger's 9-column CSV (ax..gz, mx, my, mz) is no ascii stream: magcal decode names its first
 // bad line and why, and, its lines holding more than three numbers, the command that reads it;
 // the counters stay the last line of stderr. `magcal fit --columns` does read it.

@@ -51,8 +51,8 @@ fit::FitResult thesis_like_result() {
 
 TEST(ResultJson, HasEveryFieldOfTheDocumentedShape) {
   ResultContext context;
-  context.skipped_lines = 4;
-  context.overflow = 2;
+  context.input.skipped_lines = 4;
+  context.input.overflow = 2;
   context.units = Units::counts;
   const json j = result_to_json(thesis_like_result(), context);
 

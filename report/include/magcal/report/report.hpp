@@ -24,10 +24,19 @@ namespace magcal::report {
 
 using Units = fit::FitOptions::Units;
 
+// What the reading of a file of samples left out before the fit or the verification saw them,
+// written in the JSON's "samples" by result_to_json and verification_to_json alike (0 from
+// magcald, whose decoder counts such lines and samples in /status instead).
+struct InputCounts {
+  std::size_t skipped_lines = 0;  // input lines skipped by --skip-bad
+  std::size_t overflow = 0;       // samples at the chip's overflow marker, left out
+};
+// Writes `counts` into a JSON's "samples" object, as "skipped_lines" and "overflow".
+void write_input_counts(nlohmann::json& samples, const InputCounts& counts);
+
 // Extra context that the fit itself does not know.
 struct ResultContext {
-  std::size_t skipped_lines = 0;    // input lines skipped by --skip-bad
-  std::size_t overflow = 0;         // samples at the chip's overflow marker, not fitted
+  InputCounts input;                // input lines skipped, overflow samples not fitted
   Units units = Units::unknown;     // unit of the input samples, written as "units" in the JSON
   std::optional<std::string> chip;  // the chip in the frames ("hmc5883l"...), written as "chip"
   // Who named it (the device, the operator, nobody), written as "chip_source" beside it.

@@ -11,6 +11,7 @@
 
 #include "magcal/fit/fit.hpp"
 #include "magcal/fit/verify.hpp"
+#include "magcal/report/report.hpp"
 #include "magcal/units.hpp"
 
 namespace magcal::report {
@@ -38,12 +39,13 @@ StoredPrior prior_from_json(const nlohmann::json& result_json);
 
 // {"kind": "verification", "units", "calibration" (the result's, unchanged), "verification"
 // {center, radius, radius_std}, "residuals" {mean, rms, max_abs, p95_abs}, "coverage" (as in
-// the result JSON), "samples" {"total", "overflow": the samples at the chip's overflow marker
-// left out before verifying, as the result JSON's}}, and "field_mismatch" {"ratio",
+// the result JSON), "samples" {"total", and write_input_counts's "skipped_lines" and "overflow",
+// what the reading of the samples left out, as the result JSON's}}, and "field_mismatch" {"ratio",
 // "radius_ratio", "limit", "message"} when the verification has one (the message names the
 // calibration's unit). Throws NonFiniteValueError for a NaN (a bug).
 nlohmann::json verification_to_json(const fit::Verification& verification,
-                                    const nlohmann::json& result_json, std::size_t overflow = 0);
+                                    const nlohmann::json& result_json,
+                                    const InputCounts& input = {});
 
 // {"error": {"code", "message"}} for a verification that cannot be made.
 nlohmann::json verification_refusal_to_json(const fit::VerificationRefusal& refusal);
