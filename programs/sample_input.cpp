@@ -41,7 +41,10 @@ SampleInput read_sample_input(const SampleCommand& command, const SampleInputOpt
   try {
     in.file = read_file(options, passes);
   } catch (const input::SampleFileError& error) {
-    throw InputError(in.name + ": " + error.what());
+    std::string message = in.name + ": " + error.what();
+    if (error.binary_capture())
+      message += ", which `magcal decode FILE | " + std::string(command.from_stdin) + "` reads";
+    throw InputError(message);
   }
   if (in.file.sample_count == 0)
     throw InputError(in.name + ": no samples" + why_no_samples(in.file));

@@ -1607,8 +1607,8 @@ class LineStream {
     return SampleFileError(error.line(),
                            std::string(error.what()) +
                                "; the line holds bytes that are not text: this looks like a "
-                               "binary capture of the bridge, which `magcal decode FILE | "
-                               "magcal fit -` reads");
+                               "binary capture of the bridge",
+                           true);
   }
 
   // A full buffer without a newline: malformed, or skipped up to its newline with skip_bad.

@@ -364,11 +364,12 @@ TEST(SampleFile, NamesTheLineAndTheProblemOfAMalformedLine) {
   }
 }
 
-// A bad line holding control bytes (a binary capture read as text) says to decode the file
-// first; a bad line of text does not.
-TEST(SampleFile, ABadLineOfControlBytesNamesABinaryCaptureAndTheDecodePipe) {
+// A bad line holding control bytes (a binary capture read as text) says so, and is marked for
+// the command to name the pipe that decodes it (no command name here: several read files); a bad
+// line of text is not.
+TEST(SampleFile, ABadLineOfControlBytesNamesABinaryCaptureAndIsMarkedForThePipe) {
   using namespace std::string_literals;  // the lines hold NUL bytes
-  const std::string hint = "this looks like a binary capture of the bridge, which `magcal decode";
+  const std::string hint = "this looks like a binary capture of the bridge";
   // The second as magcal-sim's capture: line 1 is taken for a header, line 2 is too short.
   for (const std::string& text :
        {"1 2 3\n\xa5\x5a\x00\x01 \x34\x01\n"s, "\xa5\x5a\x01\n\x00\x00\x00\x01\n"s}) {
@@ -377,6 +378,8 @@ TEST(SampleFile, ABadLineOfControlBytesNamesABinaryCaptureAndTheDecodePipe) {
       ADD_FAILURE() << "no error";
     } catch (const SampleFileError& error) {
       EXPECT_NE(std::string(error.what()).find(hint), std::string::npos) << error.what();
+      EXPECT_EQ(std::string(error.what()).find("magcal"), std::string::npos) << error.what();
+      EXPECT_TRUE(error.binary_capture()) << error.what();
       EXPECT_EQ(error.line(), 2u) << error.what();
     }
   }
@@ -385,6 +388,7 @@ TEST(SampleFile, ABadLineOfControlBytesNamesABinaryCaptureAndTheDecodePipe) {
     ADD_FAILURE() << "no error";
   } catch (const SampleFileError& error) {
     EXPECT_EQ(std::string(error.what()).find("binary"), std::string::npos) << error.what();
+    EXPECT_FALSE(error.binary_capture()) << error.what();
   }
 }
 

@@ -512,6 +512,43 @@ TEST_F(FitCommand, VerifyTellsOfTheFileWhatFitTells) {
   EXPECT_NE(v.err.find("magcal verify: " + details.string() + why), std::string::npos) << v.err;
 }
 
+// A capture of the bridge given as text: the hint names the pipe into the command that was run,
+// for a file and for stdin alike.
+TEST_F(FitCommand, ABinaryCapturesHintNamesThePipeIntoTheCommandRun) {
+  const RunResult fit = run({kBazhin});
+  ASSERT_EQ(fit.exit_status, 0) << fit.err;
+  const std::string calibration = write_file("result.json", fit.out).string();
+  std::string capture = "1 2 3\n\xa5\x5a";
+  capture += '\0';
+  capture += "\x01 \x34\x01\n";
+  const fs::path path = write_file("capture.bin", capture);
+  const std::string hint = "this looks like a binary capture of the bridge, which `magcal decode";
+  const struct {
+    std::string tool;
+    std::vector<std::string> options;
+    std::string pipe;
+  } commands[] = {
+      {"fit", {}, " FILE | magcal fit -` reads"},
+      {"verify",
+       {"--calibration", calibration},
+       " FILE | magcal verify --calibration RESULT.json -` reads"},
+  };
+  for (const auto& c : commands) {
+    for (const std::string& input : std::vector<std::string>{path.string(), "-"}) {
+      SCOPED_TRACE(c.tool + " " + input);
+      std::vector<std::string> args = c.options;
+      args.push_back(input);
+      const RunResult r = run_tool(c.tool, args, path);
+      EXPECT_EQ(r.exit_status, 2);
+      EXPECT_NE(
+          r.err.find("magcal " + c.tool + ": " + (input == "-" ? "stdin" : input) + ": line 2: "),
+          std::string::npos)
+          << r.err;
+      EXPECT_NE(r.err.find(hint + c.pipe), std::string::npos) << r.err;
+    }
+  }
+}
+
 // A logger's 9-column CSV (ax..gz, mx, my, mz) is no ascii stream: magcal decode names its first
 // bad line and why, and, its lines holding more than three numbers, the command that reads it;
 // the counters stay the last line of stderr. `magcal fit --columns` does read it.

@@ -78,12 +78,17 @@ inline std::string chip_comment_line(std::string_view chip, ChipSource source) {
 // Error with the 1-based line number it concerns (0 when not about one line).
 class SampleFileError : public std::runtime_error {
  public:
-  SampleFileError(std::size_t line, const std::string& message)
-      : std::runtime_error(message), line_(line) {}
+  SampleFileError(std::size_t line, const std::string& message, bool binary_capture = false)
+      : std::runtime_error(message), line_(line), binary_capture_(binary_capture) {}
   std::size_t line() const { return line_; }
+  // The bad line holds bytes that are not text, and the message says it looks like a binary
+  // capture of the bridge: the command completes it with the pipe that reads one (magcal
+  // decode into itself), which the reader, shared by several commands, cannot name.
+  bool binary_capture() const { return binary_capture_; }
 
  private:
   std::size_t line_;
+  bool binary_capture_;
 };
 
 // Reads one sample per line: numbers separated by commas or whitespace; '#' lines and a header
@@ -151,6 +156,8 @@ class SampleFileError : public std::runtime_error {
 // - Malformed (an error naming the line, or skipped and counted with skip_bad): a selected field
 //   missing, empty, not a number, out of range, NaN or Inf. Fields not selected are not checked.
 // - Text of the file quoted in a message has its control bytes (NUL, ESC, ...) written \xNN.
+//   The error of a line holding such bytes adds that the file looks like a binary capture of
+//   the bridge (SampleFileError::binary_capture).
 // - An unknown column name or a bad column spec is an error even with skip_bad (line 0, or the
 //   header's line), listing the header's names.
 // - A line longer than kMaxLineBytes is malformed (the reader holds one buffer of that size).
