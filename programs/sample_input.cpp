@@ -1,3 +1,4 @@
+// read_sample_input: the reader of input/ and what both commands say of its file, in one place.
 #include "sample_input.hpp"
 
 #include <cstdio>
