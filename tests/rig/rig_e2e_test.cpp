@@ -652,11 +652,13 @@ TEST_F(Rig, ARunFileLeftByAStoppedDaemonIsRemovedAtStartAndTheCutRunNamed) {
 
 TEST_F(Rig, ASlowHookSeesEachQuickFitOfItsOwnInOrder) {
   // The hook holds its first run until the test has made every fit, then copies each file it
-  // is given: a file shared by the runs would show the newest fit to all of them.
+  // is given: a file shared by the runs would show the newest fit to all of them. Each copy is
+  // renamed into `out`, so a file there is whole when seen.
   const fs::path hook = dir_.path() / "hook.sh", go = dir_.path() / "go", out = dir_.path() / "out";
   fs::create_directories(out);
   write_text(hook, "#!/bin/sh\nwhile [ ! -e " + go.string() + " ]; do sleep 0.05; done\n" +
-                       "cp \"$1\" " + out.string() + "/$(ls " + out.string() + " | wc -l).json\n");
+                       "cp \"$1\" " + out.string() + ".part && mv " + out.string() + ".part " +
+                       out.string() + "/$(ls " + out.string() + " | wc -l).json\n");
   fs::permissions(hook, fs::perms::owner_all);
   DaemonConfig c;
   c.args = {"--device",        "sim:rate=500,seed=33", "--config",

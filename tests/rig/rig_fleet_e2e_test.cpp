@@ -135,8 +135,9 @@ TEST_F(Fleet, ACollectorPollingResultsSinceSeesEachResultOnceAcrossARestart) {
 TEST_F(Fleet, AVerificationIsAResultOfItsOwnForTheCollectorAndTheHookAcrossARestart) {
   const fs::path hook = dir_.path() / "hook.sh", out = dir_.path() / "out";
   fs::create_directories(out);
-  write_text(hook,
-             "#!/bin/sh\ncp \"$1\" " + out.string() + "/$(ls " + out.string() + " | wc -l).json\n");
+  // The copy is made beside and renamed in, so a file in `out` is always whole when seen.
+  write_text(hook, "#!/bin/sh\ncp \"$1\" " + out.string() + ".part && mv " + out.string() +
+                       ".part " + out.string() + "/$(ls " + out.string() + " | wc -l).json\n");
   fs::permissions(hook, fs::perms::owner_all);
   fs::create_directories(state());
   const auto with_hook = [&](const std::string& device) {

@@ -256,7 +256,9 @@ TEST(Lifecycle, SighupAppliesTheLimitsAndTheHookAndNamesEveryChangedKeyThatTakes
   TempDir dir("magcald-reload");
   const fs::path conf = dir.path() / "magcald.conf", hook = dir.path() / "hook.sh",
                  seen = dir.path() / "seen";
-  std::ofstream(hook) << "#!/bin/sh\ncp \"$1\" " << seen.string() << "\n";
+  // Renamed into place, so `seen` is whole once it exists.
+  std::ofstream(hook) << "#!/bin/sh\ncp \"$1\" " << seen.string() << ".part && mv " << seen.string()
+                      << ".part " << seen.string() << "\n";
   fs::permissions(hook, fs::perms::owner_all);
   std::ofstream(conf) << "stale-after = 2\n[acceptance]\nb_stddev_max = 0.5\n";
   DaemonConfig config;
