@@ -18,6 +18,7 @@
 #include "ellipsoid_als.hpp"
 #include "fit_internal.hpp"
 #include "magcal/fit/fit.hpp"
+#include "scatter_sum.hpp"
 #include "scratch_buffer.hpp"
 #include "sphere_internal.hpp"
 #include "verdict.hpp"
@@ -451,22 +452,14 @@ StartingMoments starting_moments(const SamplePasses& samples, const Kept& kept,
   const std::size_t n = samples.size();
   start.groups.resize(std::min(kJackknifeGroups, n));
   GroupWalk walk(n, start.groups.size());
-  // The scatter's upper triangle, mirrored at the end: x_i x_j and x_j x_i are the same double.
-  double c00 = 0, c01 = 0, c02 = 0, c11 = 0, c12 = 0, c22 = 0;
+  detail::ScatterSum scatter;
   const auto add = [&](std::size_t i, const Eigen::Vector3d& m) {
     const Eigen::Vector3d x = (m - scaling.center) / scaling.scale;
-    if (covariance != nullptr) {
-      c00 += x(0) * x(0);
-      c01 += x(0) * x(1);
-      c02 += x(0) * x(2);
-      c11 += x(1) * x(1);
-      c12 += x(1) * x(2);
-      c22 += x(2) * x(2);
-    }
+    if (covariance != nullptr) scatter.add(x);
     start.groups[walk.group_at(i)].add(x);
   };
   kept.kept.for_each_in(samples, add);
-  if (covariance != nullptr) *covariance << c00, c01, c02, c01, c11, c12, c02, c12, c22;
+  if (covariance != nullptr) *covariance = scatter.mirrored();
   return start;
 }
 

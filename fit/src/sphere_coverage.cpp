@@ -10,6 +10,7 @@
 
 #include "magcal/enum_names.hpp"
 #include "magcal/fit/fit.hpp"
+#include "scatter_sum.hpp"
 #include "sphere_internal.hpp"
 
 namespace magcal::fit {
@@ -105,24 +106,17 @@ class SpherePasses {
   }
 
   // Pass 2. Sums of x x^T, x and |x|^2 (x, |x|^2 x) in centred coordinates give the normal
-  // equations of the linear fit |x|^2 = 2 c.x + k, k = r^2 - |c|^2 (rows (2x, 1)). Only the
-  // upper triangle of x x^T is summed and mirrored at the end: x_i x_j and x_j x_i are the
-  // same double (multiplication commutes exactly), so the mirror is the sum of the other.
+  // equations of the linear fit |x|^2 = 2 c.x + k, k = r^2 - |c|^2 (rows (2x, 1)).
   [[gnu::always_inline]] void add_centred(const Eigen::Vector3d& m) {
     const Eigen::Vector3d x = map(m) - mean_;
     const double r2 = x.squaredNorm();
-    xx00_ += x(0) * x(0);
-    xx01_ += x(0) * x(1);
-    xx02_ += x(0) * x(2);
-    xx11_ += x(1) * x(1);
-    xx12_ += x(1) * x(2);
-    xx22_ += x(2) * x(2);
+    xx_sum_.add(x);
     x_sum_ += x;
     x_r2_ += r2 * x;
     r2_sum_ += r2;
   }
   bool end_second_pass() {
-    xx_ << xx00_, xx01_, xx02_, xx01_, xx11_, xx12_, xx02_, xx12_, xx22_;
+    xx_ = xx_sum_.mirrored();
     const double scale = std::sqrt(r2_sum_ / count_);
     if (!(scale > 0) || !std::isfinite(scale)) return false;
     // Scale to O(1) so that the eigenvalue test below is scale-free.
@@ -172,7 +166,7 @@ class SpherePasses {
   std::size_t used_ = 0;
   double count_ = 0;
   Eigen::Vector3d mean_ = Eigen::Vector3d::Zero();
-  double xx00_ = 0, xx01_ = 0, xx02_ = 0, xx11_ = 0, xx12_ = 0, xx22_ = 0;
+  detail::ScatterSum xx_sum_;
   Eigen::Matrix3d xx_ = Eigen::Matrix3d::Zero();
   Eigen::Vector3d x_sum_ = Eigen::Vector3d::Zero();
   Eigen::Vector3d x_r2_ = Eigen::Vector3d::Zero();
