@@ -32,12 +32,12 @@ add_dependencies(rig_fleet_e2e_test magcal)
 gtest_discover_tests(rig_fleet_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 300)
 
 add_test(NAME Tools.MagcalFitLoadsNoHttpLibrary
-  COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:magcal>
-          -P ${CMAKE_CURRENT_SOURCE_DIR}/check_needed_libraries.cmake)
+  COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:magcal> -DCHECK=no_http_libraries
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/check_elf.cmake)
 add_test(NAME Tools.MagcalConstructsNoStandardStreams
-  COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:magcal>
-          -P ${CMAKE_CURRENT_SOURCE_DIR}/check_no_iostream_init.cmake)
+  COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:magcal> -DCHECK=no_iostream_init
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/check_elf.cmake)
 add_test(NAME Tools.MagcalNeedsTheCxxRuntimeFirst
-  COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:magcal>
+  COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:magcal> -DCHECK=first_needed
           -DFIRST=$<TARGET_PROPERTY:magcal,MAGCAL_FIRST_NEEDED>
-          -P ${CMAKE_CURRENT_SOURCE_DIR}/check_needed_libraries.cmake)
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/check_elf.cmake)
