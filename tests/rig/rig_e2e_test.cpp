@@ -794,21 +794,37 @@ pid_t wait_for_pid_file(const fs::path& file) {
   if (!wait_until([&] { return fs::exists(file); }, 30s)) return -1;
   return static_cast<pid_t>(std::stol(read_text(file)));
 }
+
+// A daemon whose --on-result hook hangs in a child it started (write_hook_with_child).
+struct HungHook {
+  fs::path hook;
+  std::unique_ptr<DaemonProcess> daemon;
+  pid_t child = -1;  // the child of the first result's hook
+};
+
+// Starts `rig`'s daemon on a simulated device seeded `seed`, its hook under `scratch` with
+// --on-result-timeout `timeout_s`; collects 1500 samples and fits them `fits` times; returns once
+// the first result's hook has started its child.
+void start_hung_hook(HungHook& rig, const fs::path& scratch, const fs::path& config, int seed,
+                     const std::string& timeout_s, int fits) {
+  rig.hook = scratch / "hang.sh";
+  const fs::path child = scratch / "child.pid";
+  write_hook_with_child(rig.hook, child);
+  rig.daemon = rig_daemon("sim:rate=500,seed=" + std::to_string(seed), config, {},
+                          {"--on-result", rig.hook.string(), "--on-result-timeout", timeout_s});
+  collect(*rig.daemon, 1500);
+  for (int i = 0; i < fits; ++i) ASSERT_EQ(rig.daemon->post("/fit").status, 200);
+  rig.child = wait_for_pid_file(child);
+  ASSERT_GT(rig.child, 0) << rig.daemon->log_text();
+}
 }  // namespace
 
 TEST_F(Rig, AStopKillsAHungHookAndItsChildrenAndNamesEachResultLeftUnsentWhichIsNotRetried) {
-  const fs::path hook = dir_.path() / "hang.sh", child = dir_.path() / "child.pid";
-  write_hook_with_child(hook, child);
-  DaemonConfig c;
-  c.args = {"--device",    "sim:rate=500,seed=37", "--config", config().string(), "--on-result",
-            hook.string(), "--on-result-timeout",  "600"};
-  DaemonProcess daemon(c);
-  daemon.start();
-  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
-  collect(daemon, 1500);
-  for (int i = 0; i < 3; ++i) ASSERT_EQ(daemon.post("/fit").status, 200);
-  const pid_t sleeper = wait_for_pid_file(child);
-  ASSERT_GT(sleeper, 0) << daemon.log_text();
+  HungHook rig;
+  ASSERT_NO_FATAL_FAILURE(start_hung_hook(rig, dir_.path(), config(), 37, "600", 3));
+  DaemonProcess& daemon = *rig.daemon;
+  const fs::path& hook = rig.hook;
+  const pid_t sleeper = rig.child;
   daemon.send_signal(SIGTERM);
   // Far less than the hook's 600 s timeout: the stop does not wait for the hook.
   const auto status = daemon.wait_exit(60s);
@@ -841,18 +857,10 @@ TEST_F(Rig, AStopKillsAHungHookAndItsChildrenAndNamesEachResultLeftUnsentWhichIs
 }
 
 TEST_F(Rig, AHookKilledAtItsTimeoutTakesTheProcessesItStartedWithIt) {
-  const fs::path hook = dir_.path() / "hang.sh", child = dir_.path() / "child.pid";
-  write_hook_with_child(hook, child);
-  DaemonConfig c;
-  c.args = {"--device",    "sim:rate=500,seed=38", "--config", config().string(), "--on-result",
-            hook.string(), "--on-result-timeout",  "1"};
-  DaemonProcess daemon(c);
-  daemon.start();
-  ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
-  collect(daemon, 1500);
-  ASSERT_EQ(daemon.post("/fit").status, 200);
-  const pid_t sleeper = wait_for_pid_file(child);
-  ASSERT_GT(sleeper, 0) << daemon.log_text();
+  HungHook rig;
+  ASSERT_NO_FATAL_FAILURE(start_hung_hook(rig, dir_.path(), config(), 38, "1", 1));
+  DaemonProcess& daemon = *rig.daemon;
+  const pid_t sleeper = rig.child;
   ASSERT_TRUE(wait_until(
       [&] { return metric_value(daemon, "magcal_result_hook_timeouts_total") == 1; }, 30s))
       << daemon.log_text();
