@@ -7,12 +7,6 @@
 namespace magcal::protocol::testing {
 namespace {
 
-DecoderOptions options_for(Format format) {
-  DecoderOptions o;
-  o.format = format;
-  return o;
-}
-
 Bytes binary_stream() {
   Bytes stream = bytes_of("bridge v1 booting\r\n");  // a text banner before the frames
   for (std::uint16_t i = 0; i < 50; ++i) {

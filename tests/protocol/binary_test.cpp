@@ -10,13 +10,6 @@
 namespace magcal::protocol::testing {
 namespace {
 
-DecoderOptions binary_options(Units units = Units::counts) {
-  DecoderOptions o;
-  o.format = Format::binary;
-  o.units = units;
-  return o;
-}
-
 // Golden frames, bytes written out (CRCs computed independently, not by frame.h).
 // HMC5883L, seq 0x0102, gain 1; X=100, Z=300, Y=-5 as registers X, Z, Y big-endian.
 const Bytes kHmcFrame = {0xA5, 0x5A, 0x01, 0x0A, 0x01, 0x02, 0x00, 0x01,
@@ -143,7 +136,7 @@ TEST(BinaryDecoder, GoldenTable) {
   };
   for (const GoldenCase& c : cases) {
     SCOPED_TRACE(c.legend);
-    const Decoded d = decode(binary_options(), c.stream);
+    const Decoded d = decode(options_for(Format::binary), c.stream);
     ASSERT_EQ(d.samples.size(), c.samples.size());
     for (std::size_t i = 0; i < c.samples.size(); ++i) {
       EXPECT_EQ(d.samples[i].x, c.samples[i][0]);
@@ -157,14 +150,14 @@ TEST(BinaryDecoder, GoldenTable) {
     EXPECT_EQ(d.counters.frames_ok, c.samples.size());
     EXPECT_EQ(d.counters.bytes_in, c.stream.size());
     // The same answer byte by byte.
-    const Decoded bytewise = decode(binary_options(), c.stream, 1);
+    const Decoded bytewise = decode(options_for(Format::binary), c.stream, 1);
     EXPECT_TRUE(same_samples(d.samples, bytewise.samples));
     EXPECT_TRUE(same_counters(d.counters, bytewise.counters));
   }
 }
 
 TEST(BinaryDecoder, SequenceNumberTravelsWithTheSample) {
-  const Decoded d = decode(binary_options(), concat({kHmcFrame, kQmcFrame}));
+  const Decoded d = decode(options_for(Format::binary), concat({kHmcFrame, kQmcFrame}));
   ASSERT_EQ(d.samples.size(), 2u);
   EXPECT_EQ(d.samples[0].sequence, 0x0102u);
   EXPECT_EQ(d.samples[1].sequence, 0xFFFFu);
@@ -174,7 +167,7 @@ TEST(BinaryDecoder, FrameSplitAtEveryOffsetDecodes) {
   const Bytes stream = concat({kHmcFrame, kQmcFrame, kHmcExtremesFrame});
   for (std::size_t split = 0; split <= stream.size(); ++split) {
     SCOPED_TRACE(split);
-    auto decoder = make_decoder(binary_options());
+    auto decoder = make_decoder(options_for(Format::binary));
     std::vector<Sample> out;
     decoder->feed(stream.data(), split, out);
     decoder->feed(stream.data() + split, stream.size() - split, out);
@@ -193,13 +186,13 @@ TEST(BinaryDecoder, SequenceGapsAreCountedAcrossTheWrap) {
     const Bytes f = encoded(seq, MAGCAL_CHIP_HMC5883L, 1, 1, 2, 3);
     stream.insert(stream.end(), f.begin(), f.end());
   }
-  EXPECT_EQ(decode(binary_options(), stream).counters.sequence_gaps, 0u);
+  EXPECT_EQ(decode(options_for(Format::binary), stream).counters.sequence_gaps, 0u);
   // 1 -> 4: 2 lost; 4 -> 65533: backwards; 65533 -> 2: 4 lost
   for (std::uint16_t seq : std::initializer_list<std::uint16_t>{4, 65533, 2}) {
     const Bytes f = encoded(seq, MAGCAL_CHIP_HMC5883L, 1, 1, 2, 3);
     stream.insert(stream.end(), f.begin(), f.end());
   }
-  const Decoded d = decode(binary_options(), stream);
+  const Decoded d = decode(options_for(Format::binary), stream);
   EXPECT_EQ(d.counters.sequence_gaps, 2u + 4u);
   EXPECT_EQ(d.counters.sequence_restarts, 1u);
 }
@@ -211,7 +204,7 @@ TEST(FrameEncoder, HeartbeatMatchesItsGoldenFrame) {
 }
 
 TEST(BinaryDecoder, HeartbeatsAreCountedAndGiveNoSample) {
-  const Decoded d = decode(binary_options(), kHeartbeatFrame);
+  const Decoded d = decode(options_for(Format::binary), kHeartbeatFrame);
   EXPECT_TRUE(d.samples.empty());
   EXPECT_EQ(d.counters.heartbeats, 1u);
   EXPECT_EQ(d.counters.frames_ok, 0u);
@@ -226,7 +219,7 @@ TEST(BinaryDecoder, HeartbeatsBetweenReadingsNeitherGapNorRestart) {
     stream.insert(stream.end(), kHeartbeatFrame.begin(), kHeartbeatFrame.end());
   const Bytes next = encoded(7, MAGCAL_CHIP_QMC5883L, 0, 4, 5, 6);
   stream.insert(stream.end(), next.begin(), next.end());
-  const Decoded d = decode(binary_options(), stream);
+  const Decoded d = decode(options_for(Format::binary), stream);
   ASSERT_EQ(d.samples.size(), 2u);
   EXPECT_EQ(d.counters.heartbeats, 3u);
   EXPECT_EQ(d.counters.sequence_gaps, 0u);
@@ -234,22 +227,23 @@ TEST(BinaryDecoder, HeartbeatsBetweenReadingsNeitherGapNorRestart) {
 }
 
 TEST(BinaryDecoder, HeartbeatWithABadCrcIsABadCrc) {
-  const Decoded d = decode(binary_options(), with_byte(kHeartbeatFrame, 15, 0x56));
+  const Decoded d = decode(options_for(Format::binary), with_byte(kHeartbeatFrame, 15, 0x56));
   EXPECT_EQ(d.counters.heartbeats, 0u);
   EXPECT_EQ(d.counters.bad_crc, 1u);
 }
 
 TEST(BinaryDecoder, MicroteslaUsesTheFramesGain) {
-  const Decoded hmc = decode(binary_options(Units::microtesla), kHmcFrame);
+  const Decoded hmc = decode(options_for(Format::binary, Units::microtesla), kHmcFrame);
   ASSERT_EQ(hmc.samples.size(), 1u);
   // gain 1: 1090 LSB/gauss, 1 gauss = 100 uT.
   EXPECT_DOUBLE_EQ(hmc.samples[0].x, 100 * 100.0 / 1090);
   EXPECT_DOUBLE_EQ(hmc.samples[0].y, -5 * 100.0 / 1090);
   EXPECT_DOUBLE_EQ(hmc.samples[0].z, 300 * 100.0 / 1090);
-  const Decoded qmc = decode(binary_options(Units::microtesla), kQmcFrame);
+  const Decoded qmc = decode(options_for(Format::binary, Units::microtesla), kQmcFrame);
   ASSERT_EQ(qmc.samples.size(), 1u);
   EXPECT_DOUBLE_EQ(qmc.samples[0].z, -12000 * 100.0 / 12000);  // -1 gauss
-  const Decoded extremes = decode(binary_options(Units::microtesla), kHmcExtremesFrame);
+  const Decoded extremes =
+      decode(options_for(Format::binary, Units::microtesla), kHmcExtremesFrame);
   EXPECT_DOUBLE_EQ(extremes.samples.at(0).x, 2047 * 100.0 / 230);  // gain 7: 230 LSB/gauss
 }
 
@@ -267,7 +261,7 @@ TEST(BinaryDecoder, AGainChangeMidStreamConvertsEachFrameByItsOwnGain) {
   for (const Want want :
        {Want{Units::microtesla, 50}, Want{Units::gauss, 0.5}, Want{Units::milligauss, 500}}) {
     SCOPED_TRACE(to_string(want.units));
-    const Decoded d = decode(binary_options(want.units), stream);
+    const Decoded d = decode(options_for(Format::binary, want.units), stream);
     ASSERT_EQ(d.samples.size(), 4u);
     for (const Sample& s : d.samples) {
       // Rounding to whole counts: at 390 LSB/G one count is 0.26 % of 0.5 G.
@@ -278,10 +272,10 @@ TEST(BinaryDecoder, AGainChangeMidStreamConvertsEachFrameByItsOwnGain) {
     EXPECT_EQ(d.samples[3].chip, Chip::qmc5883l);
   }
   // counts: as sent.
-  const Decoded raw = decode(binary_options(Units::counts), stream);
+  const Decoded raw = decode(options_for(Format::binary, Units::counts), stream);
   ASSERT_EQ(raw.samples.size(), 4u);
   EXPECT_EQ(raw.samples[1].x, 195);
-  EXPECT_EQ(output_units(binary_options(Units::gauss), Format::binary), Units::gauss);
+  EXPECT_EQ(output_units(options_for(Format::binary, Units::gauss), Format::binary), Units::gauss);
 }
 
 TEST(BinaryDecoder, GainTablesFollowTheDatasheets) {
@@ -332,12 +326,12 @@ TEST(BinaryDecoder, WholeBytewiseAndRandomChunksDecodeIdentically) {
   for (std::uint64_t seed : {1u, 2u, 3u}) {
     std::vector<std::array<double, 3>> sent;
     const Bytes stream = damaged_stream(seed, sent);
-    const Decoded whole = decode(binary_options(), stream);
-    const Decoded bytewise = decode(binary_options(), stream, 1);
+    const Decoded whole = decode(options_for(Format::binary), stream);
+    const Decoded bytewise = decode(options_for(Format::binary), stream, 1);
     EXPECT_TRUE(same_samples(whole.samples, bytewise.samples));
     EXPECT_TRUE(same_counters(whole.counters, bytewise.counters));
     for (std::uint64_t chunk_seed = 0; chunk_seed < 5; ++chunk_seed) {
-      const Decoded chunked = decode_random_chunks(binary_options(), stream, chunk_seed);
+      const Decoded chunked = decode_random_chunks(options_for(Format::binary), stream, chunk_seed);
       EXPECT_TRUE(same_samples(whole.samples, chunked.samples));
       EXPECT_TRUE(same_counters(whole.counters, chunked.counters));
     }
@@ -349,7 +343,7 @@ TEST(BinaryDecoder, EveryIntactFrameSurvivesTheDamageAroundIt) {
   // looked; nothing else decodes (a CRC false positive in this fixed stream would show here).
   std::vector<std::array<double, 3>> sent;
   const Bytes stream = damaged_stream(7, sent);
-  const Decoded d = decode(binary_options(), stream);
+  const Decoded d = decode(options_for(Format::binary), stream);
   ASSERT_EQ(d.samples.size(), sent.size());
   for (std::size_t i = 0; i < sent.size(); ++i) {
     EXPECT_EQ(d.samples[i].x, sent[i][0]);

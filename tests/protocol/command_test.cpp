@@ -219,8 +219,7 @@ TEST(AckParser, HandsOnTheStreamWithoutItsAcksSoATextDecoderSeesOnlyLines) {
   const Bytes after = bytes_of("12,22,32\n13,23,33\n");
   const Bytes stream =
       concat({lines, kAckIdentify, after, {0xA5}, kNaks[4].bytes, lines, kAckSelfTest});
-  DecoderOptions ascii;
-  ascii.format = Format::ascii;
+  const DecoderOptions ascii = options_for(Format::ascii);
   const Decoded raw = decode(ascii, stream);
   EXPECT_GT(raw.counters.bad_lines, 0u);  // the problem this parser's output removes
   EXPECT_LT(raw.samples.size(), 5u);

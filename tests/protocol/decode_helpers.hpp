@@ -22,6 +22,16 @@ inline Bytes concat(std::initializer_list<Bytes> parts) {
   return all;
 }
 
+// A decoder's options for `format`, with the decoder's default unit and chip unless given.
+inline DecoderOptions options_for(Format format, Units units = Units::counts,
+                                  Chip chip = Chip::hmc5883l) {
+  DecoderOptions o;
+  o.format = format;
+  o.units = units;
+  o.chip = chip;
+  return o;
+}
+
 struct Decoded {
   std::vector<Sample> samples;
   DecoderCounters counters;

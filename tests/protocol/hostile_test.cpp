@@ -12,12 +12,6 @@
 namespace magcal::protocol::testing {
 namespace {
 
-DecoderOptions options_for(Format format) {
-  DecoderOptions o;
-  o.format = format;
-  return o;
-}
-
 const Format kAllFormats[] = {Format::binary, Format::ascii, Format::motioncal, Format::automatic};
 
 Bytes random_bytes(std::size_t size, std::uint64_t seed) {

@@ -12,15 +12,6 @@
 namespace magcal::protocol::testing {
 namespace {
 
-DecoderOptions text_options(Format format, Units units = Units::counts,
-                            Chip chip = Chip::hmc5883l) {
-  DecoderOptions o;
-  o.format = format;
-  o.units = units;
-  o.chip = chip;
-  return o;
-}
-
 struct LineCase {
   const char* line;                             // without its line end
   std::optional<std::array<double, 3>> sample;  // nullopt: a bad line
@@ -75,7 +66,7 @@ const std::vector<LineCase>& golden_lines() {
 TEST(AsciiDecoder, GoldenLines) {
   for (const LineCase& c : golden_lines()) {
     SCOPED_TRACE(c.line);
-    const Decoded d = decode(text_options(Format::ascii), bytes_of(std::string(c.line) + "\n"));
+    const Decoded d = decode(options_for(Format::ascii), bytes_of(std::string(c.line) + "\n"));
     if (c.sample) {
       ASSERT_EQ(d.samples.size(), 1u);
       EXPECT_DOUBLE_EQ(d.samples[0].x, (*c.sample)[0]);
@@ -107,13 +98,13 @@ TEST(AsciiDecoder, LineEndsCrLfAndCrlfAreAllLines) {
     SCOPED_TRACE(end);
     std::string text;
     for (int i = 0; i < 3; ++i) text += std::to_string(i) + ",2,3" + end;
-    const Decoded d = decode(text_options(Format::ascii), bytes_of(text));
+    const Decoded d = decode(options_for(Format::ascii), bytes_of(text));
     ASSERT_EQ(d.samples.size(), 3u);
     EXPECT_EQ(d.samples[2].x, 2);
     EXPECT_EQ(d.counters.bad_lines, 0u);
   }
   // A last line without its end is not a sample yet.
-  EXPECT_EQ(decode(text_options(Format::ascii), bytes_of("1,2,3\n4,5,6")).samples.size(), 1u);
+  EXPECT_EQ(decode(options_for(Format::ascii), bytes_of("1,2,3\n4,5,6")).samples.size(), 1u);
 }
 
 // A bad line is kept by its number as an editor shows it (CRLF one line end), with its reason,
@@ -125,7 +116,7 @@ TEST(AsciiDecoder, TheFirstBadLineAndTheFirstWideOneAreKeptWithTheirReasons) {
   for (const Format format : {Format::ascii, Format::automatic}) {
     for (const std::size_t chunk : {std::size_t{0}, std::size_t{1}, std::size_t{7}}) {
       SCOPED_TRACE(std::to_string(chunk));
-      auto decoder = make_decoder(text_options(format));
+      auto decoder = make_decoder(options_for(format));
       std::vector<Sample> samples;
       for (std::size_t i = 0; i < stream.size(); i += chunk == 0 ? stream.size() : chunk)
         decoder->feed(stream.data() + i,
@@ -138,7 +129,7 @@ TEST(AsciiDecoder, TheFirstBadLineAndTheFirstWideOneAreKeptWithTheirReasons) {
       EXPECT_EQ(decoder->counters().bad_lines, 3u);
     }
   }
-  const auto noisy = make_decoder(text_options(Format::ascii));
+  const auto noisy = make_decoder(options_for(Format::ascii));
   std::vector<Sample> samples;
   const Bytes line = bytes_of("1 2 3\n1 \x01 2 3\n");
   noisy->feed(line.data(), line.size(), samples);
@@ -149,10 +140,10 @@ TEST(AsciiDecoder, TheFirstBadLineAndTheFirstWideOneAreKeptWithTheirReasons) {
 }
 
 TEST(AsciiDecoder, OverflowValueOfTheChipIsDropped) {
-  const Decoded hmc = decode(text_options(Format::ascii), bytes_of("-4096,1,2\n1,2,3\n"));
+  const Decoded hmc = decode(options_for(Format::ascii), bytes_of("-4096,1,2\n1,2,3\n"));
   EXPECT_EQ(hmc.samples.size(), 1u);
   EXPECT_EQ(hmc.counters.overflow, 1u);
-  const Decoded qmc = decode(text_options(Format::ascii, Units::counts, Chip::qmc5883l),
+  const Decoded qmc = decode(options_for(Format::ascii, Units::counts, Chip::qmc5883l),
                              bytes_of("-4096,1,2\n1,32767,3\n"));
   EXPECT_EQ(qmc.samples.size(), 1u);
   EXPECT_EQ(qmc.counters.overflow, 1u);
@@ -161,7 +152,7 @@ TEST(AsciiDecoder, OverflowValueOfTheChipIsDropped) {
 // 1e308 is a finite double, but 1e308 gauss is 1e311 mG: a line the conversion takes out of the
 // doubles is bad (a sample of inf would make every fit of the session refuse its input).
 TEST(AsciiDecoder, AReadingThatConvertsBeyondADoubleIsABadLine) {
-  DecoderOptions options = text_options(Format::ascii, Units::milligauss);
+  DecoderOptions options = options_for(Format::ascii, Units::milligauss);
   options.text_units = Units::gauss;
   const std::string bad = "1e308 1e308 1e308\n0,0,-1e306\n";
   const Decoded d = decode(options, bytes_of(bad + "0.25,-0.5,1e300\n"));
@@ -178,8 +169,8 @@ TEST(AsciiDecoder, LineOfExactlyTheLimitIsKeptOneMoreIsNot) {
   std::string line = "1,2,3";
   line += std::string(kMaxLineBytes - line.size() - 2, ' ') + "uT";
   ASSERT_EQ(line.size(), kMaxLineBytes);
-  EXPECT_EQ(decode(text_options(Format::ascii), bytes_of(line + "\n")).samples.size(), 1u);
-  const Decoded longer = decode(text_options(Format::ascii), bytes_of(line + " \n1,2,3\n"));
+  EXPECT_EQ(decode(options_for(Format::ascii), bytes_of(line + "\n")).samples.size(), 1u);
+  const Decoded longer = decode(options_for(Format::ascii), bytes_of(line + " \n1,2,3\n"));
   EXPECT_EQ(longer.samples.size(), 1u);
   EXPECT_EQ(longer.counters.bad_lines, 1u);
 }
@@ -200,7 +191,7 @@ TEST(MotionCalDecoder, GoldenLines) {
   for (const LineCase& c : cases) {
     SCOPED_TRACE(c.line);
     const Decoded d =
-        decode(text_options(Format::motioncal), bytes_of(std::string(c.line) + "\r\n"));
+        decode(options_for(Format::motioncal), bytes_of(std::string(c.line) + "\r\n"));
     if (c.sample) {
       ASSERT_EQ(d.samples.size(), 1u);
       EXPECT_EQ(d.samples[0].x, (*c.sample)[0]);
@@ -214,7 +205,7 @@ TEST(MotionCalDecoder, GoldenLines) {
 }
 
 TEST(MotionCalDecoder, UniAndCalLinesAreIgnoredNotBad) {
-  const Decoded d = decode(text_options(Format::motioncal),
+  const Decoded d = decode(options_for(Format::motioncal),
                            bytes_of("Uni:0.01,-0.02,9.81,0.00,0.00,0.00,45.20,-1.70,19.99\r\n"
                                     "Cal1:0,0,0,0,0,0,0,0,0,0\r\n"
                                     "Raw:0,0,8192,0,0,0,452,-17,1999\r\n"));
@@ -225,7 +216,7 @@ TEST(MotionCalDecoder, UniAndCalLinesAreIgnoredNotBad) {
 
 TEST(MotionCalDecoder, FieldsAreTenthsOfMicrotesla) {
   // MotionCal sketches print int(uT * 10).
-  const Decoded d = decode(text_options(Format::motioncal, Units::microtesla),
+  const Decoded d = decode(options_for(Format::motioncal, Units::microtesla),
                            bytes_of("Raw:0,0,8192,0,0,0,452,-17,1999\n"));
   ASSERT_EQ(d.samples.size(), 1u);
   EXPECT_DOUBLE_EQ(d.samples[0].x, 45.2);
@@ -244,13 +235,13 @@ TEST(MotionCalDecoder, ItsFormatIsMotionCalsOwn) {
 TEST(MotionCalDecoder, TenthsAreDividedSoUtAreTheNearestDoubles) {
   // -51 * 0.1 is -5.1000000000000005; -51 / 10 is the double written "-5.1", as `magcal fit`
   // reads the same line.
-  const Decoded d = decode(text_options(Format::motioncal, Units::microtesla),
+  const Decoded d = decode(options_for(Format::motioncal, Units::microtesla),
                            bytes_of("Raw:0,0,8192,0,0,0,-51,203,-412\n"));
   ASSERT_EQ(d.samples.size(), 1u);
   EXPECT_EQ(d.samples[0].x, -5.1);
   EXPECT_EQ(d.samples[0].y, 20.3);
   EXPECT_EQ(d.samples[0].z, -41.2);
-  const Decoded mg = decode(text_options(Format::motioncal, Units::milligauss),
+  const Decoded mg = decode(options_for(Format::motioncal, Units::milligauss),
                             bytes_of("Raw:0,0,8192,0,0,0,-51,203,-412\n"));
   ASSERT_EQ(mg.samples.size(), 1u);
   EXPECT_DOUBLE_EQ(mg.samples[0].x, -51);
@@ -271,14 +262,14 @@ TEST(TextDecoders, ChunkingDoesNotChangeTheResult) {
   for (auto [format, text] : {std::pair{Format::ascii, ascii}, {Format::motioncal, motioncal}}) {
     SCOPED_TRACE(to_string(format));
     const Bytes stream = bytes_of(text);
-    const Decoded whole = decode(text_options(format), stream);
+    const Decoded whole = decode(options_for(format), stream);
     EXPECT_EQ(whole.samples.size(), 400u);
     EXPECT_GT(whole.counters.bad_lines, 0u);
-    const Decoded bytewise = decode(text_options(format), stream, 1);
+    const Decoded bytewise = decode(options_for(format), stream, 1);
     EXPECT_TRUE(same_samples(whole.samples, bytewise.samples));
     EXPECT_TRUE(same_counters(whole.counters, bytewise.counters));
     for (std::uint64_t seed = 0; seed < 5; ++seed) {
-      const Decoded chunked = decode_random_chunks(text_options(format), stream, seed, 300);
+      const Decoded chunked = decode_random_chunks(options_for(format), stream, seed, 300);
       EXPECT_TRUE(same_samples(whole.samples, chunked.samples));
       EXPECT_TRUE(same_counters(whole.counters, chunked.counters));
     }
@@ -288,7 +279,7 @@ TEST(TextDecoders, ChunkingDoesNotChangeTheResult) {
 TEST(TextDecoders, LineSplitAtEveryOffsetDecodes) {
   const Bytes stream = bytes_of("x=1.25 y=-2 z=3\r\nRaw:0,0,0,0,0,0,4,5,6\r\n7 8 9\n");
   for (std::size_t split = 0; split <= stream.size(); ++split) {
-    auto decoder = make_decoder(text_options(Format::ascii));
+    auto decoder = make_decoder(options_for(Format::ascii));
     std::vector<Sample> out;
     decoder->feed(stream.data(), split, out);
     decoder->feed(stream.data() + split, stream.size() - split, out);
