@@ -12,6 +12,7 @@
 #include <cstring>
 #include <ctime>
 #include <fstream>
+#include <functional>
 #include <sstream>
 #include <string_view>
 #include <system_error>
@@ -199,35 +200,51 @@ std::optional<std::string> fsync_directory(const fs::path& directory) {
   return error;
 }
 
-}  // namespace
+// How replace_file syncs the new file before its rename.
+enum class FileSync { full, data };
 
-std::optional<std::string> write_file_atomic(const StatePath& path, const std::string& content) {
+// Writes `path` anew beside it (its name + ".tmp"): `write` writes the new file's fd and returns
+// write_all's error; the file is synced, renamed over `path` and the directory synced, so a crash
+// leaves the old file or the new one, whole. A failure before the rename removes the new file.
+// `flags` are added to O_CREAT | O_TRUNC; `file` holds the new file's fd afterwards.
+std::optional<std::string> replace_file(const StatePath& path, int flags, FileSync sync,
+                                        const std::function<std::optional<std::string>(int)>& write,
+                                        Fd& file) {
   Fd dir;
   std::string name;
   if (auto error = open_parent(path, dir, name)) return error;
   const std::string temp = name + ".tmp";
   const fs::path shown = path.full().string() + ".tmp";
-  Fd file;
-  if (auto error = open_regular_for_writing(dir.get(), temp, O_CREAT | O_TRUNC, shown, file))
+  if (auto error =
+          open_regular_for_writing(dir.get(), temp, O_CREAT | O_TRUNC | flags, shown, file))
     return error;
-  if (auto error = write_all(file.get(), content.data(), content.size())) {
+  const auto fail = [&](std::string message) {
     ::unlinkat(dir.get(), temp.c_str(), 0);
-    return "cannot write " + shown.string() + ": " + *error;
-  }
-  if (sync_fd(file.get()) != 0) {
+    return std::optional<std::string>(std::move(message));
+  };
+  if (auto error = write(file.get())) return fail("cannot write " + shown.string() + ": " + *error);
+  if ((sync == FileSync::full ? sync_fd(file.get()) : datasync_fd(file.get())) != 0) {
     const int error = errno;
-    ::unlinkat(dir.get(), temp.c_str(), 0);
-    return errno_message("fsync " + shown.string(), error);
+    return fail(
+        errno_message((sync == FileSync::full ? "fsync " : "fdatasync ") + shown.string(), error));
   }
   // renameat replaces a symlink at `name` itself, never what it points to.
   if (::renameat(dir.get(), temp.c_str(), dir.get(), name.c_str()) != 0) {
     const int error = errno;
-    ::unlinkat(dir.get(), temp.c_str(), 0);
-    return errno_message("cannot rename " + shown.string(), error);
+    return fail(errno_message("cannot rename " + shown.string(), error));
   }
   if (sync_fd(dir.get()) != 0)
     return errno_message("fsync " + path.full().parent_path().string(), errno);
   return std::nullopt;
+}
+
+}  // namespace
+
+std::optional<std::string> write_file_atomic(const StatePath& path, const std::string& content) {
+  Fd file;
+  return replace_file(
+      path, 0, FileSync::full,
+      [&](int fd) { return write_all(fd, content.data(), content.size()); }, file);
 }
 
 std::optional<std::string> make_directory(const StatePath& path) {
@@ -304,34 +321,19 @@ bool SampleLog::unlinked() const {
 std::optional<std::string> SampleLog::replace(const StatePath& path, const std::string& header,
                                               const std::function<bool(std::string&)>& next_block) {
   close();
-  Fd dir;
-  std::string name;
-  if (auto error = open_parent(path, dir, name)) return error;
-  const std::string temp = name + ".tmp";
-  const fs::path shown = path.full().string() + ".tmp";
+  const auto write_blocks = [&](int fd) -> std::optional<std::string> {
+    std::string block = header;
+    bool more = true;
+    while (more) {
+      more = next_block(block);
+      if (auto error = write_all(fd, block.data(), block.size())) return error;
+      block.clear();
+    }
+    return std::nullopt;
+  };
   // O_APPEND: after the rename this fd is samples.csv's, and later samples go on the end.
   Fd file;
-  if (auto error =
-          open_regular_for_writing(dir.get(), temp, O_CREAT | O_TRUNC | O_APPEND, shown, file))
-    return error;
-  const auto fail = [&](std::string message) {
-    ::unlinkat(dir.get(), temp.c_str(), 0);
-    return std::optional<std::string>(std::move(message));
-  };
-  std::string block = header;
-  bool more = true;
-  while (more) {
-    more = next_block(block);
-    if (auto error = write_all(file.get(), block.data(), block.size()))
-      return fail("cannot write " + shown.string() + ": " + *error);
-    block.clear();
-  }
-  if (datasync_fd(file.get()) != 0)
-    return fail(errno_message("fdatasync " + shown.string(), errno));
-  if (::renameat(dir.get(), temp.c_str(), dir.get(), name.c_str()) != 0)
-    return fail(errno_message("cannot rename " + shown.string(), errno));
-  if (sync_fd(dir.get()) != 0)
-    return errno_message("fsync " + path.full().parent_path().string(), errno);
+  if (auto error = replace_file(path, O_APPEND, FileSync::data, write_blocks, file)) return error;
   fd_ = file.release();
   return std::nullopt;
 }
