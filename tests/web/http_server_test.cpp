@@ -259,6 +259,39 @@ TEST_F(HttpServerTest, NothingIsCompressedWhateverTheClientAccepts) {
   }
 }
 
+// httplib 0.11.4 parses Range before any hook of ours runs: it sliced a reply to the range
+// asked for and answered a malformed one 416 before the token was checked. Every reply is whole.
+TEST_F(HttpServerTest, RangeIsIgnoredOnEveryRouteWhetherValidOrMalformed) {
+  RunningServer server(service, {});
+  service.set_samples_bytes(64 * 1024);
+  const auto health = http(server.port(), "GET", "/health");
+  const auto samples = http(server.port(), "GET", "/samples");
+  ASSERT_EQ(samples.status, 200);
+  for (const std::string range : {"bytes=0-10", "bytes=0-1,5-6", "bytes=-3", "bytes=999999-",
+                                  "bytes=abc", "pages=1-2", "bytes=10-2"}) {
+    for (const std::string path : {"/health", "/status", "/samples", "/nope"}) {
+      SCOPED_TRACE(path + " with Range: " + range);
+      const auto reply = http(server.port(), "GET", path, {}, {"Range: " + range});
+      EXPECT_EQ(reply.status, path == "/nope" ? 404 : 200) << reply.head;
+      EXPECT_FALSE(reply.has("Content-Range")) << reply.head;
+      if (path == "/health") EXPECT_EQ(reply.body, health.body);
+      if (path == "/samples") EXPECT_EQ(reply.body, samples.body);
+      if (path == "/status") {
+        const auto status = reply.json();
+        EXPECT_TRUE(status.is_object() && status.value("state", "") == "idle") << reply.body;
+      }
+    }
+  }
+  // With a token, a malformed Range is answered as any request without one: 401, not 416.
+  ServerOptions options;
+  options.token = kToken;
+  RunningServer guarded(service, options);
+  expect_json_error(http(guarded.port(), "GET", "/status", {}, {"Range: bytes=abc"}), 401,
+                    "UNAUTHORIZED");
+  const auto authorized = http(guarded.port(), "GET", "/status", {}, {kAuth, "Range: bytes=abc"});
+  EXPECT_EQ(authorized.status, 200) << authorized.head;
+}
+
 TEST_F(HttpServerTest, ForeignOriginAndHostAreRefused) {
   RunningServer server(service, {});
   const int port = server.port();

@@ -11,6 +11,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -148,6 +149,9 @@ void ConnectionStream::begin_request() {
   header_bytes_ = 0;
   header_lines_ = 0;
   head_.clear();
+  head_line_ = HeadLine::passing;
+  held_.clear();
+  released_.clear();
   header_deadline_ = Clock::now() + limits_.header_timeout;
   reply_deadline_.reset();
   unbounded_reply_ = false;
@@ -195,6 +199,46 @@ void ConnectionStream::reject(int status, const char* code, const char* message)
 
 ssize_t ConnectionStream::read(char* ptr, size_t size) {
   if (rejected() || size == 0) return -1;
+  if (phase_ != Phase::headers) return read_raw(ptr, size);
+  // httplib reads the head a byte at a time, so one byte read is one byte filtered.
+  while (released_.empty()) {
+    char c = 0;
+    const ssize_t n = read_raw(&c, 1);
+    if (n <= 0) return n;
+    filter_head_byte(c);
+  }
+  const std::size_t n = std::min(size, released_.size());
+  std::memcpy(ptr, released_.data(), n);
+  released_.erase(0, n);
+  return static_cast<ssize_t>(n);
+}
+
+void ConnectionStream::filter_head_byte(char c) {
+  constexpr std::string_view range = "range:";
+  const auto lower = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  switch (head_line_) {
+    case HeadLine::dropping:
+      if (c == '\n') head_line_ = HeadLine::line_start;
+      return;
+    case HeadLine::line_start:
+    case HeadLine::holding:
+      if (lower == range[held_.size()]) {
+        held_ += c;
+        head_line_ = held_.size() == range.size() ? HeadLine::dropping : HeadLine::holding;
+        if (head_line_ == HeadLine::dropping) held_.clear();
+        return;
+      }
+      released_ += held_;
+      held_.clear();
+      break;
+    case HeadLine::passing:
+      break;
+  }
+  released_ += c;
+  head_line_ = c == '\n' ? HeadLine::line_start : HeadLine::passing;
+}
+
+ssize_t ConnectionStream::read_raw(char* ptr, size_t size) {
   if (phase_ == Phase::headers) {
     // httplib reads the request line and headers one byte at a time; count them here.
     if (header_bytes_ >= limits_.max_header_bytes || header_lines_ >= limits_.max_header_lines) {

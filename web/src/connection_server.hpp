@@ -8,7 +8,8 @@
 //    request line and headers are complete in the socket buffer (peeked with MSG_PEEK, woken by
 //    SO_RCVLOWAT as more arrives), so idle and slowloris connections cost no worker;
 //  - ConnectionStream (the httplib::Stream handed to process_request) caps the request line and
-//    headers in bytes and lines and gives them one total deadline, answering 414/431/408 itself;
+//    headers in bytes and lines and gives them one total deadline, answering 414/431/408 itself,
+//    and keeps Range header lines from httplib, which would act on them before any hook of ours;
 //  - request bodies are read by the router through read_body(), never by httplib.
 //
 // Who owns a Connection. Exactly one std::unique_ptr owns it at any time, and only the thread that
@@ -119,6 +120,10 @@ class ConnectionStream final : public httplib::Stream {
   // Waits until the socket is readable (or `until`); also wakes on the server's stop.
   Wait wait_readable(Clock::time_point until) const;
   ssize_t fill();  // one recv() into the buffer
+  // read() of the header phase without the Range filter, and of a body.
+  ssize_t read_raw(char* ptr, size_t size);
+  // Takes one byte of the head into released_ (what httplib may read), or holds or drops it.
+  void filter_head_byte(char c);
   void reject(int status, const char* code, const char* message);
 
   int fd_;
@@ -129,7 +134,19 @@ class ConnectionStream final : public httplib::Stream {
   Clock::time_point header_deadline_;
   std::size_t header_bytes_ = 0;  // consumed in this request's header phase
   std::size_t header_lines_ = 0;
-  std::string head_;         // what this request's header phase read (at most max_header_bytes)
+  std::string head_;  // what this request's header phase read (at most max_header_bytes)
+  // Range header lines never reach httplib: 0.11.4 parses Range before any hook of ours, then
+  // slices the reply or answers a malformed one 416, and we ignore Range. A header line's first
+  // bytes are held while they may still spell "Range:"; such a line is dropped whole.
+  enum class HeadLine {
+    passing,     // the request line, or a header line that is not Range: given as read
+    line_start,  // a line has just begun
+    holding,     // held_ is a prefix of "range:" (case-insensitive)
+    dropping,    // a Range line: skipped up to its LF
+  };
+  HeadLine head_line_ = HeadLine::passing;
+  std::string held_;
+  std::string released_;     // bytes of the head httplib has not read yet
   int rejected_status_ = 0;  // the status the stream answered with, 0 = none
   std::optional<Clock::time_point> reply_deadline_;  // from the reply's first write
   bool unbounded_reply_ = false;

@@ -586,7 +586,6 @@ void HttpServer::Impl::configure() {
       req.headers.erase("Connection");
       req.set_header("Connection", "close");
     }
-    req.headers.erase("Range");  // no partial replies; /events must not be sliced
     // Nothing is compressed. httplib 0.11.4 compresses whenever the request accepts it, with
     // brotli at quality 11 if the client offers "br" (every browser does): measured 2.9 s of
     // CPU for a 1.5 MB /samples, so the page refreshing a 10-minute session every 3 s kept a
