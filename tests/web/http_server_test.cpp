@@ -22,6 +22,14 @@ void expect_json_error(const HttpReply& reply, int status, const std::string& co
   EXPECT_FALSE(body["error"]["message"].get<std::string>().empty());
 }
 
+// The headers of every reply, whoever writes it: the JSON is not to be sniffed into a page,
+// stored by a cache or followed by the page's address.
+void expect_security_headers(const HttpReply& reply) {
+  EXPECT_EQ(reply.header("X-Content-Type-Options"), "nosniff") << reply.head;
+  EXPECT_EQ(reply.header("Cache-Control"), "no-store") << reply.head;
+  EXPECT_EQ(reply.header("Referrer-Policy"), "no-referrer") << reply.head;
+}
+
 class HttpServerTest : public ::testing::Test {
  protected:
   RecordingService service;
@@ -230,13 +238,23 @@ TEST_F(HttpServerTest, UnknownPathIs404AndWrongMethodIs405WithAllow) {
   EXPECT_EQ(service.calls().size(), 0U);
 }
 
-TEST_F(HttpServerTest, ApiRepliesCarrySafetyHeaders) {
+TEST_F(HttpServerTest, EveryReplyCarriesTheSecurityHeaders) {
   RunningServer server(service, {});
-  for (const std::string path : {"/status", "/nope", "/health"}) {
-    const auto reply = http(server.port(), "GET", path);
-    EXPECT_EQ(reply.header("X-Content-Type-Options"), "nosniff") << path;
-    EXPECT_EQ(reply.header("Cache-Control"), "no-store") << path;
+  for (const std::string path : {"/status", "/nope", "/health", "/"}) {
+    SCOPED_TRACE(path);
+    expect_security_headers(http(server.port(), "GET", path));
   }
+  RawConnection too_large(server.port());
+  too_large.send("POST /start HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 10000000\r\n\r\n");
+  const auto refused = too_large.read_reply();
+  EXPECT_EQ(refused.status, 413) << refused.head;
+  expect_security_headers(refused);
+  // A reply the connection layer writes itself, before httplib has the request.
+  RawConnection bare_lf(server.port());
+  bare_lf.send("GET /status HTTP/1.1\nHost: 127.0.0.1\n\n");
+  const auto direct = bare_lf.read_reply();
+  EXPECT_EQ(direct.status, 400) << direct.head;
+  expect_security_headers(direct);
 }
 
 // Browsers offer "gzip, deflate, br"; httplib 0.11.4 would answer with brotli at quality 11,
@@ -274,11 +292,11 @@ TEST_F(HttpServerTest, RangeIsIgnoredOnEveryRouteWhetherValidOrMalformed) {
       const auto reply = http(server.port(), "GET", path, {}, {"Range: " + range});
       EXPECT_EQ(reply.status, path == "/nope" ? 404 : 200) << reply.head;
       EXPECT_FALSE(reply.has("Content-Range")) << reply.head;
-      if (path == "/health") EXPECT_EQ(reply.body, health.body);
-      if (path == "/samples") EXPECT_EQ(reply.body, samples.body);
       if (path == "/status") {
         const auto status = reply.json();
         EXPECT_TRUE(status.is_object() && status.value("state", "") == "idle") << reply.body;
+      } else if (path != "/nope") {
+        EXPECT_EQ(reply.body, path == "/health" ? health.body : samples.body);
       }
     }
   }
@@ -374,6 +392,7 @@ TEST_F(HttpServerTest, ExceptionBecomesGeneric500WithoutItsText) {
     conn.send(request_text(method, path));
     const auto reply = conn.read_reply();
     expect_json_error(reply, 500, "INTERNAL");
+    expect_security_headers(reply);
     EXPECT_EQ(reply.head.find("secret"), std::string::npos) << reply.head;
     EXPECT_EQ(reply.head.find("Permission"), std::string::npos) << reply.head;
     EXPECT_FALSE(reply.has("EXCEPTION_WHAT")) << reply.head;

@@ -20,6 +20,7 @@
 #include <nlohmann/json.hpp>
 
 #include "magcal/web/service.hpp"
+#include "security_headers.hpp"
 
 namespace magcal::web::detail {
 namespace {
@@ -94,7 +95,9 @@ std::string direct_response(int status, const char* code, const char* message) {
   std::string out = "HTTP/1.1 " + std::to_string(status) + " " + reason_phrase(status) + "\r\n";
   out += "Content-Type: application/json\r\n";
   out += "Content-Length: " + std::to_string(text.size()) + "\r\n";
-  out += "Cache-Control: no-store\r\nX-Content-Type-Options: nosniff\r\n";
+  for (const auto& [name, value] : kSecurityHeaders) {
+    out.append(name).append(": ").append(value).append("\r\n");
+  }
   if (status == 503) out += "Retry-After: 1\r\n";
   out += "Connection: close\r\n\r\n";
   out += text;

@@ -29,6 +29,7 @@
 #include "magcal/web/prometheus.hpp"
 #include "magcal/web/routes.hpp"
 #include "magcal/web/service.hpp"
+#include "security_headers.hpp"
 #include "static_assets.hpp"
 
 namespace magcal::web {
@@ -63,6 +64,12 @@ std::string printable(std::string_view text) {
   }
   if (text.size() > 300) out += "...";
   return out;
+}
+
+httplib::Headers security_headers() {
+  httplib::Headers headers;
+  for (const auto& [name, value] : detail::kSecurityHeaders) headers.emplace(name, value);
+  return headers;
 }
 
 std::string to_json_text(const nlohmann::json& value) {
@@ -562,9 +569,7 @@ struct HttpServer::Impl {
 };
 
 void HttpServer::Impl::configure() {
-  server.set_default_headers({{"X-Content-Type-Options", "nosniff"},
-                              {"Cache-Control", "no-store"},
-                              {"Referrer-Policy", "no-referrer"}});
+  server.set_default_headers(security_headers());
   // Timeouts, keep-alive limits and the worker pool are ConnectionServer's (httplib's own accept
   // loop, SocketStream and ThreadPool are never used). The payload limit stays as a backstop should
   // a route ever let httplib read a body.
@@ -624,7 +629,7 @@ void HttpServer::Impl::configure() {
     // in an EXCEPTION_WHAT response header).
     log(3, printable(req.method) + " " + printable(req.path) + " failed: " + printable(what));
     res = Response();
-    res.headers = {{"X-Content-Type-Options", "nosniff"}, {"Cache-Control", "no-store"}};
+    res.headers = security_headers();
     set_error(res, 500, "INTERNAL", "internal error");
   });
   server.set_logger([this](const Request& req, const Response& res) {
