@@ -6,6 +6,7 @@
 #include <poll.h>
 #include <unistd.h>
 #include "daemon_harness.hpp"
+#include "markdown.hpp"
 #include "temp_dir.hpp"
 #include "text_files.hpp"
 
@@ -265,7 +266,7 @@ TEST(ApiErrors, ApiMdDocumentsEveryErrorCodeOfTheTable) {
   const std::string api = read_text(MAGCAL_API_MD);
   ASSERT_FALSE(api.empty());
   for (const auto& row : kApiErrorNames)
-    EXPECT_NE(api.find(std::string("`") + row.name + "`"), std::string::npos)
+    EXPECT_TRUE(magcal::testing::names_as_code(api, row.name))
         << row.name << " is not in web/API.md";
 }
 

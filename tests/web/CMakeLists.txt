@@ -3,8 +3,8 @@
 set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(magcal_web_tests http_server_test.cpp http_abuse_test.cpp http_strict_test.cpp
                                 http_bulk_test.cpp http_query_test.cpp)
-target_link_libraries(magcal_web_tests PRIVATE magcal_web GTest::gtest_main Threads::Threads
-                                               magcal_warnings)
+target_link_libraries(magcal_web_tests PRIVATE magcal_web magcal_test_files GTest::gtest_main
+                                               Threads::Threads magcal_warnings)
 target_compile_definitions(magcal_web_tests PRIVATE
   MAGCAL_WEB_STATIC_DIR="${PROJECT_SOURCE_DIR}/web/static"
   MAGCAL_API_MD="${PROJECT_SOURCE_DIR}/web/API.md")

@@ -1,12 +1,14 @@
 // Query parameters against the route table: one a route does not take is refused with a 400
 // naming it and what the route takes, before the service is asked, and web/API.md's route list
 // names exactly the table's routes and parameters.
-#include <fstream>
 #include <regex>
 #include <set>
 #include <sstream>
 
+#include "magcal/web/http_errors.hpp"
 #include "magcal/web/routes.hpp"
+#include "markdown.hpp"
+#include "text_files.hpp"
 #include "web_test_support.hpp"
 
 namespace magcal::web::test {
@@ -53,10 +55,7 @@ TEST_F(HttpQueryTest, TheParametersARouteTakesAreServedAndThePageTakesAny) {
 }
 
 std::string api_md() {
-  std::ifstream in(MAGCAL_API_MD);
-  std::stringstream text;
-  text << in.rdbuf();
-  return text.str();
+  return magcal::testing::read_text(MAGCAL_API_MD);
 }
 
 using RouteKeys = std::set<std::string>;  // "GET /result?driver&external&format&orient"
@@ -108,6 +107,23 @@ TEST(ApiDoc, TheRouteListNamesEveryRouteAndTheQueryParametersItTakes) {
     EXPECT_TRUE(documented.count(key)) << "web/API.md does not list " << key;
   for (const std::string& key : documented)
     EXPECT_TRUE(served.count(key)) << "web/API.md lists " << key << ", which is not served";
+}
+
+// The layer's error table and API.md's are the same rows: each status and code, neither more.
+TEST(ApiDoc, TheErrorTableListsEachErrorOfTheLayerWithItsStatus) {
+  std::set<std::string> served;
+  for (const HttpErrorRow& row : kHttpErrors)
+    served.insert(std::to_string(row.status) + " `" + std::string(row.code) + "`");
+  std::set<std::string> documented;
+  for (const auto& cells : magcal::testing::table_rows(api_md(), "| status | code | when |")) {
+    ASSERT_GE(cells.size(), 2U);
+    documented.insert(cells[0] + " " + cells[1]);
+  }
+  ASSERT_FALSE(documented.empty()) << "no error table in " << MAGCAL_API_MD;
+  for (const std::string& error : served)
+    EXPECT_TRUE(documented.count(error)) << "web/API.md's error table has no " << error;
+  for (const std::string& error : documented)
+    EXPECT_TRUE(served.count(error)) << "web/API.md lists " << error << ", which is not sent";
 }
 
 }  // namespace

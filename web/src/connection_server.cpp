@@ -19,6 +19,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "magcal/web/http_errors.hpp"
 #include "magcal/web/service.hpp"
 #include "security_headers.hpp"
 
@@ -89,8 +90,12 @@ const char* reason_phrase(int status) {
 }
 
 // A complete error response written straight to the socket (no httplib Response exists yet).
-std::string direct_response(int status, const char* code, const char* message) {
-  const nlohmann::json body = error_body(code, message);
+// An empty message says the row's.
+std::string direct_response(HttpError error, std::string_view message = {}) {
+  const HttpErrorRow& row = http_error(error);
+  const int status = row.status;
+  const nlohmann::json body =
+      error_body(std::string(row.code), std::string(message.empty() ? row.message : message));
   const std::string text = body.dump();
   std::string out = "HTTP/1.1 " + std::to_string(status) + " " + reason_phrase(status) + "\r\n";
   out += "Content-Type: application/json\r\n";
@@ -193,10 +198,10 @@ bool ConnectionStream::is_writable() const {
   return !rejected() && wait_writable(fd_, limits_.write_timeout, stop_fd_);
 }
 
-void ConnectionStream::reject(int status, const char* code, const char* message) {
+void ConnectionStream::reject(HttpError error, std::string_view message) {
   if (rejected()) return;
-  rejected_status_ = status;
-  const std::string reply = direct_response(status, code, message);
+  rejected_status_ = http_error(error).status;
+  const std::string reply = direct_response(error, message);
   send_all(fd_, reply.data(), reply.size(), limits_.write_timeout);
 }
 
@@ -247,9 +252,9 @@ ssize_t ConnectionStream::read_raw(char* ptr, size_t size) {
     if (header_bytes_ >= limits_.max_header_bytes || header_lines_ >= limits_.max_header_lines) {
       ++counters_.header_too_large;
       if (header_lines_ == 0) {
-        reject(414, "URI_TOO_LONG", "request line too long");
+        reject(HttpError::uri_too_long);
       } else {
-        reject(431, "HEADERS_TOO_LARGE", "request headers too large or too many");
+        reject(HttpError::headers_too_large, "request headers too large or too many");
       }
       return -1;
     }
@@ -266,7 +271,7 @@ ssize_t ConnectionStream::read_raw(char* ptr, size_t size) {
         // Only a request that has begun gets an answer; a silent connection is just closed.
         if (phase_ == Phase::headers && header_bytes_ > 0) {
           ++counters_.header_timeout;
-          reject(408, "REQUEST_TIMEOUT", "request headers not received in time");
+          reject(HttpError::request_timeout, "request headers not received in time");
         }
         return -1;
       case Wait::stopped:
@@ -287,7 +292,8 @@ ssize_t ConnectionStream::read_raw(char* ptr, size_t size) {
     header_lines_ += static_cast<std::size_t>(std::count(ptr, ptr + n, '\n'));
     if (has_bare_lf({ptr, n}, before)) {
       ++counters_.header_bare_lf;
-      reject(400, "BAD_REQUEST", "a line of the request head ends in LF without CR (CRLF needed)");
+      reject(HttpError::bad_request,
+             "a line of the request head ends in LF without CR (CRLF needed)");
       return -1;
     }
   }
@@ -474,9 +480,9 @@ void ConnectionServer::dispatch(std::unique_ptr<Connection> conn) {
     return;
   }
   ++counters_.refused_busy;
-  const std::string reply = direct_response(503, "BUSY", "server busy, retry");
+  const std::string reply = direct_response(HttpError::busy);
   send_all(conn->stream.fd(), reply.data(), reply.size(), std::chrono::milliseconds(100));
-  if (direct_reply_) direct_reply_(503);
+  if (direct_reply_) direct_reply_(http_error(HttpError::busy).status);
   close_connection(std::move(conn), false);
 }
 
@@ -617,9 +623,9 @@ void ConnectionServer::run() {
         // A slowloris: answered here, without ever holding a worker.
         ++counters_.header_timeout;
         const std::string reply =
-            direct_response(408, "REQUEST_TIMEOUT", "request headers not received in time");
+            direct_response(HttpError::request_timeout, "request headers not received in time");
         send_all(conn.stream.fd(), reply.data(), reply.size(), std::chrono::milliseconds(50));
-        if (direct_reply_) direct_reply_(408);
+        if (direct_reply_) direct_reply_(http_error(HttpError::request_timeout).status);
         close_connection(std::move(idle[i]), false);
       } else if (!conn.partial && now >= conn.idle_deadline) {
         ++counters_.idle_closed;

@@ -46,6 +46,7 @@
 #include <httplib.h>
 
 #include "httplib_internals.hpp"
+#include "magcal/web/http_errors.hpp"
 
 namespace magcal::web::detail {
 
@@ -124,7 +125,7 @@ class ConnectionStream final : public httplib::Stream {
   ssize_t read_raw(char* ptr, size_t size);
   // Takes one byte of the head into released_ (what httplib may read), or holds or drops it.
   void filter_head_byte(char c);
-  void reject(int status, const char* code, const char* message);
+  void reject(HttpError error, std::string_view message = {});  // empty: the row's message
 
   int fd_;
   int stop_fd_;

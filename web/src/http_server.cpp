@@ -25,6 +25,7 @@
 #include <httplib.h>
 
 #include "connection_server.hpp"
+#include "magcal/web/http_errors.hpp"
 #include "magcal/web/json_text.hpp"
 #include "magcal/web/prometheus.hpp"
 #include "magcal/web/routes.hpp"
@@ -82,47 +83,21 @@ void set_json(Response& res, int status, const nlohmann::json& body) {
   res.set_content(to_json_text(body), "application/json");
 }
 
-void set_error(Response& res, int status, const std::string& code, const std::string& message) {
-  set_json(res, status, error_body(code, message));
+// An error reply of the layer's own; an empty message says the row's.
+void set_error(Response& res, HttpError error, const std::string& message = {}) {
+  const HttpErrorRow& row = http_error(error);
+  set_json(res, row.status,
+           error_body(std::string(row.code), message.empty() ? std::string(row.message) : message));
 }
 
-std::pair<const char*, const char*> default_error(int status) {
-  switch (status) {
-    case 400:
-      return {"BAD_REQUEST", "malformed request"};
-    case 401:
-      return {"UNAUTHORIZED", "missing or wrong bearer token"};
-    case 403:
-      return {"FORBIDDEN", "forbidden"};
-    case 404:
-      return {"NOT_FOUND", "no such resource"};
-    case 405:
-      return {"METHOD_NOT_ALLOWED", "method not allowed"};
-    case 408:
-      return {"REQUEST_TIMEOUT", "request not received in time"};
-    case 411:
-      return {"LENGTH_REQUIRED", "a request body needs Content-Length"};
-    case 413:
-      return {"PAYLOAD_TOO_LARGE", "request body too large"};
-    case 414:
-      return {"URI_TOO_LONG", "request line too long"};
-    case 415:
-      return {"UNSUPPORTED_MEDIA_TYPE", "unsupported request body encoding"};
-    case 416:
-      return {"RANGE_NOT_SATISFIABLE", "range not satisfiable"};
-    case 431:
-      return {"HEADERS_TOO_LARGE", "request headers too large"};
-    case 503:
-      return {"BUSY", "server busy, retry"};
-    default:
-      return {status >= 500 ? "INTERNAL" : "ERROR", "request failed"};
-  }
+Reply error_reply(HttpError error, const std::string& message) {
+  const HttpErrorRow& row = http_error(error);
+  return magcal::web::error_reply(row.status, std::string(row.code), message);
 }
 
 // What to do with a request's body, decided from its headers alone (before any body byte is read).
 struct BodyCheck {
-  int status = 0;  // 0 = acceptable
-  std::string code;
+  std::optional<HttpError> error;  // none: acceptable
   std::string message;
   std::size_t length = 0;  // bytes to read
 };
@@ -131,32 +106,32 @@ BodyCheck check_body(const Request& req, std::size_t max_body_bytes) {
   BodyCheck check;
   if (req.has_header("Transfer-Encoding")) {
     // Chunked bodies bypass httplib 0.11.4's size limit; a Content-Length is required instead.
-    return {411, "LENGTH_REQUIRED", "chunked request bodies are not accepted; send Content-Length",
-            0};
+    return {HttpError::length_required,
+            "chunked request bodies are not accepted; send Content-Length", 0};
   }
   const std::string encoding = req.get_header_value("Content-Encoding");
   if (!encoding.empty() && encoding != "identity") {
-    return {415, "UNSUPPORTED_MEDIA_TYPE", "compressed request bodies are not accepted", 0};
+    return {HttpError::unsupported_media_type, "compressed request bodies are not accepted", 0};
   }
   if (!req.has_header("Content-Length")) return check;  // no body (RFC 9112 §6.3)
   if (req.get_header_value_count("Content-Length") != 1) {
-    return {400, "BAD_REQUEST", "more than one Content-Length", 0};
+    return {HttpError::bad_request, "more than one Content-Length", 0};
   }
   const std::string text = req.get_header_value("Content-Length");
   std::size_t length = 0;
   if (text.empty() || text.size() > 19 ||
       !std::all_of(text.begin(), text.end(), [](char c) { return c >= '0' && c <= '9'; })) {
-    return {400, "BAD_REQUEST", "invalid Content-Length", 0};
+    return {HttpError::bad_request, "invalid Content-Length", 0};
   }
   for (char c : text) length = length * 10 + static_cast<std::size_t>(c - '0');
   if (length > max_body_bytes) {
-    return {413, "PAYLOAD_TOO_LARGE",
+    return {HttpError::payload_too_large,
             "request body of " + text + " bytes exceeds the limit of " +
                 std::to_string(max_body_bytes) + " bytes",
             0};
   }
   if (length > 0 && req.method != "POST") {
-    return {400, "BAD_REQUEST", req.method + " requests take no body", 0};
+    return {HttpError::bad_request, req.method + " requests take no body", 0};
   }
   check.length = length;
   return check;
@@ -584,7 +559,7 @@ void HttpServer::Impl::configure() {
       restore_empty_headers(conn->stream.head(), req);
     }
     // A body we will not read must not be taken for the next request: close after the reply.
-    if (check_body(req, options.max_body_bytes).status != 0) {
+    if (check_body(req, options.max_body_bytes).error) {
       if (auto* conn = detail::ConnectionServer::current_connection()) {
         conn->close_after_reply = true;
       }
@@ -600,9 +575,9 @@ void HttpServer::Impl::configure() {
   });
   server.set_expect_100_continue_handler([this](const Request& req, Response& res) {
     const BodyCheck check = check_body(req, options.max_body_bytes);
-    if (check.status == 0) return 100;
-    set_error(res, check.status, check.code, check.message);
-    return check.status;
+    if (!check.error) return 100;
+    set_error(res, *check.error, check.message);
+    return http_error(*check.error).status;
   });
   server.set_pre_routing_handler(
       [this](const Request& req, Response& res) { return route(req, res); });
@@ -612,8 +587,9 @@ void HttpServer::Impl::configure() {
     const auto* conn = detail::ConnectionServer::current_connection();
     if (conn != nullptr && !conn->request_parsed) res.set_header("Connection", "close");
     if (res.body.empty() && !detail::reply_is_streamed(res)) {
-      const auto [code, message] = default_error(res.status);
-      set_error(res, res.status, code, message);
+      // The status stays httplib's, should it be one no row has.
+      const HttpErrorRow& row = default_error(res.status);
+      set_json(res, res.status, error_body(std::string(row.code), std::string(row.message)));
     }
     return HandlerResponse::Handled;
   }));
@@ -630,7 +606,7 @@ void HttpServer::Impl::configure() {
     log(3, printable(req.method) + " " + printable(req.path) + " failed: " + printable(what));
     res = Response();
     res.headers = security_headers();
-    set_error(res, 500, "INTERNAL", "internal error");
+    set_error(res, HttpError::internal);
   });
   server.set_logger([this](const Request& req, const Response& res) {
     count(res.status);
@@ -647,7 +623,7 @@ bool HttpServer::Impl::authorized(const Request& req, Response& res) const {
   if (!options.token) return true;
   const std::string header = req.get_header_value("Authorization");
   if (header.empty()) {
-    set_error(res, 401, "UNAUTHORIZED", "this server needs Authorization: Bearer <token>");
+    set_error(res, HttpError::unauthorized, "this server needs Authorization: Bearer <token>");
     res.set_header("WWW-Authenticate", "Bearer realm=\"magcal\"");
     return false;
   }
@@ -657,7 +633,7 @@ bool HttpServer::Impl::authorized(const Request& req, Response& res) const {
     token = *options.token;
   }
   if (!bearer_token_matches(header, token)) {
-    set_error(res, 401, "UNAUTHORIZED", "wrong bearer token");
+    set_error(res, HttpError::unauthorized, "wrong bearer token");
     res.set_header("WWW-Authenticate", "Bearer realm=\"magcal\", error=\"invalid_token\"");
     return false;
   }
@@ -669,7 +645,7 @@ bool HttpServer::Impl::authorized(const Request& req, Response& res) const {
 bool HttpServer::Impl::origin_allowed(const Request& req, Response& res) const {
   const std::string host = req.get_header_value("Host");
   if (!options.token && !host.empty() && !is_loopback_host(host_of(host))) {
-    set_error(res, 403, "FORBIDDEN", "Host '" + host_of(host) + "' is not this server's");
+    set_error(res, HttpError::forbidden, "Host '" + host_of(host) + "' is not this server's");
     return false;
   }
   // Fetch metadata (sent by browsers even where they send no Origin, e.g. for <img src>): only
@@ -679,7 +655,7 @@ bool HttpServer::Impl::origin_allowed(const Request& req, Response& res) const {
   const auto [sites, sites_end] = req.headers.equal_range("Sec-Fetch-Site");
   for (auto it = sites; it != sites_end; ++it) {
     if (it->second != "same-origin" && it->second != "none") {
-      set_error(res, 403, "FORBIDDEN", "cross-site requests are refused");
+      set_error(res, HttpError::forbidden, "cross-site requests are refused");
       return false;
     }
   }
@@ -693,7 +669,7 @@ bool HttpServer::Impl::origin_allowed(const Request& req, Response& res) const {
                              equal_ignoring_case(origin.substr(0, own_scheme.size()), own_scheme);
     const std::string authority = same_scheme ? origin.substr(own_scheme.size()) : std::string();
     if (authority.empty() || !equal_ignoring_case(authority, host)) {
-      set_error(res, 403, "FORBIDDEN", "cross-origin requests are refused");
+      set_error(res, HttpError::forbidden, "cross-origin requests are refused");
       return false;
     }
   }
@@ -731,7 +707,7 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
     // The framing of what follows is in doubt too: answer and close.
     if (conn != nullptr) conn->close_after_reply = true;
     res.set_header("Connection", "close");
-    set_error(res, 400, "BAD_REQUEST", why);
+    set_error(res, HttpError::bad_request, why);
     return HandlerResponse::Handled;
   }
   // A parameter given twice (?since=1&since=2) has no one meaning: a reply that took the first
@@ -739,15 +715,15 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
   for (auto it = req.params.begin(); it != req.params.end();
        it = req.params.upper_bound(it->first)) {
     if (req.params.count(it->first) > 1) {
-      set_error(res, 400, "BAD_REQUEST",
+      set_error(res, HttpError::bad_request,
                 "query parameter '" + printable(it->first) + "' is given more than once");
       return HandlerResponse::Handled;
     }
   }
   const Route found = resolve(req.path);
   const BodyCheck body_check = check_body(req, options.max_body_bytes);
-  if (body_check.status != 0) {
-    set_error(res, body_check.status, body_check.code, body_check.message);
+  if (body_check.error) {
+    set_error(res, *body_check.error, body_check.message);
     return HandlerResponse::Handled;
   }
   const bool is_public =
@@ -756,19 +732,19 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
     return HandlerResponse::Handled;
   }
   if (found.id == RouteId::none) {
-    set_error(res, 404, "NOT_FOUND", "no such path: " + req.path);
+    set_error(res, HttpError::not_found, "no such path: " + req.path);
     return HandlerResponse::Handled;
   }
   const RouteRow& row = route_row(found.id);
   const std::string allowed(row.method);
   if (req.method != allowed) {
-    set_error(res, 405, "METHOD_NOT_ALLOWED",
+    set_error(res, HttpError::method_not_allowed,
               req.method + " is not allowed on " + req.path + "; use " + allowed);
     res.set_header("Allow", allowed);
     return HandlerResponse::Handled;
   }
   if (const std::string why = unknown_params(row, req); !why.empty()) {
-    set_error(res, 400, "BAD_REQUEST", why);
+    set_error(res, HttpError::bad_request, why);
     return HandlerResponse::Handled;
   }
 
@@ -777,21 +753,21 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
     std::string text;
     if (conn == nullptr || !conn->stream.read_body(body_check.length, text)) {
       if (conn != nullptr) conn->close_after_reply = true;
-      set_error(res, 408, "REQUEST_TIMEOUT", "request body not received in time");
+      set_error(res, HttpError::request_timeout, "request body not received in time");
       return HandlerResponse::Handled;
     }
     if (json_depth(text) > kMaxJsonDepth) {
-      set_error(res, 400, "BAD_JSON", "request body nests too deeply");
+      set_error(res, HttpError::bad_json, "request body nests too deeply");
       return HandlerResponse::Handled;
     }
     ParsedJson parsed = parse_json_text(text);
     if (!parsed.error.empty()) {
-      set_error(res, 400, "BAD_JSON", "request body " + parsed.error);
+      set_error(res, HttpError::bad_json, "request body " + parsed.error);
       return HandlerResponse::Handled;
     }
     body = std::move(parsed.value);
     if (!body.is_object()) {
-      set_error(res, 400, "BAD_BODY", "request body must be a JSON object");
+      set_error(res, HttpError::bad_body, "request body must be a JSON object");
       return HandlerResponse::Handled;
     }
   }
@@ -875,14 +851,14 @@ void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& 
     case RouteId::none:
       break;
   }
-  set_error(res, 404, "NOT_FOUND", "no such path: " + req.path);
+  set_error(res, HttpError::not_found, "no such path: " + req.path);
 }
 
 Reply HttpServer::Impl::bulk_reply(RouteId id, const Route& route, const Request& req) {
   if (id == RouteId::samples) {
     const auto from = sample_index(req, "from");
     if (!from) {
-      return error_reply(400, "BAD_REQUEST",
+      return error_reply(HttpError::bad_request,
                          "from must be a sample index: an integer from 0 to 999999999999999999");
     }
     return service.samples(*from);
@@ -918,7 +894,7 @@ void HttpServer::Impl::serve_bulk(RouteId id, const Route& route, const Request&
   std::size_t bulk = active_bulk.load();
   do {
     if (bulk >= max_bulk) {
-      set_error(res, 503, "TOO_MANY_DOWNLOADS",
+      set_error(res, HttpError::too_many_downloads,
                 "at most " + std::to_string(max_bulk) + " downloads at a time");
       res.set_header("Retry-After", "2");
       return;
@@ -952,7 +928,7 @@ void HttpServer::Impl::serve_bulk(RouteId id, const Route& route, const Request&
 void HttpServer::Impl::serve_asset(const std::string& name, Response& res) {
   const detail::StaticAsset* asset = find_asset(name);
   if (asset == nullptr) {
-    set_error(res, 404, "NOT_FOUND", "no such page file: " + name);
+    set_error(res, HttpError::not_found, "no such page file: " + name);
     return;
   }
   res.status = 200;
@@ -966,7 +942,7 @@ void HttpServer::Impl::serve_events(Response& res) {
   std::size_t streams = active_streams.load();
   do {
     if (streams >= max_streams) {
-      set_error(res, 503, "TOO_MANY_STREAMS",
+      set_error(res, HttpError::too_many_streams,
                 "at most " + std::to_string(max_streams) + " /events streams at a time");
       res.set_header("Retry-After", "2");
       return;
