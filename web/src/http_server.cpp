@@ -192,40 +192,63 @@ constexpr std::string_view kExportParams[] = {"format", "driver", "external", "o
 constexpr std::string_view kSamplesParams[] = {"from"};
 constexpr std::string_view kResultsParams[] = {"since"};
 
+// Who may call a route: a token holder (when the server has a token), or anyone. Open routes
+// hold no data, and the page must load to ask for the token.
+enum class Access { token, open };
+
+// Whether a route's reply is a download, made and written under the bulk limit (serve_bulk).
+enum class Bulk {
+  no,
+  always,
+  with_format,  // the export text when `format` is given; the result JSON is not one
+};
+
 // Every route: its method, its path as web/API.md writes it ("{id}" a session id, "<file>" a
-// page file) and the query parameters it takes; any other is refused (400), so a misspelt
-// `?fromat=px4` is never answered with the JSON a user would paste into an autopilot. The page
-// and its files take any: the page reads its own address (`?max_points=`).
+// page file), the query parameters it takes (any other is refused (400), so a misspelt
+// `?fromat=px4` is never answered with the JSON a user would paste into an autopilot; the page
+// and its files take any: the page reads its own address, `?max_points=`), who may call it and
+// whether its reply is a download.
 struct RouteRow {
   RouteId id;
   std::string_view method;
   std::string_view path;
   std::span<const std::string_view> params;
   bool any_params = false;
+  Access access = Access::token;
+  Bulk bulk = Bulk::no;
 };
+// clang-format off: kept as a table, a route to a row
 constexpr RouteRow kRoutes[] = {
     {RouteId::start, "POST", "/start", {}},
     {RouteId::stop, "POST", "/stop", {}},
     {RouteId::fit, "POST", "/fit", {}},
     {RouteId::verify, "POST", "/verify", {}},
-    {RouteId::result, "GET", "/result", kExportParams},
+    {RouteId::result, "GET", "/result", kExportParams, false, Access::token, Bulk::with_format},
     {RouteId::status, "GET", "/status", {}},
-    {RouteId::samples, "GET", "/samples", kSamplesParams},
+    {RouteId::samples, "GET", "/samples", kSamplesParams, false, Access::token, Bulk::always},
     {RouteId::sessions, "GET", "/sessions", {}},
     {RouteId::session, "GET", "/sessions/{id}", {}},
-    {RouteId::session_result, "GET", "/sessions/{id}/result", kExportParams},
-    {RouteId::session_samples, "GET", "/sessions/{id}/samples", {}},
+    {RouteId::session_result, "GET", "/sessions/{id}/result", kExportParams, false, Access::token,
+     Bulk::with_format},
+    {RouteId::session_samples,
+     "GET",
+     "/sessions/{id}/samples",
+     {},
+     false,
+     Access::token,
+     Bulk::always},
     {RouteId::results, "GET", "/results", kResultsParams},
     {RouteId::device, "GET", "/device", {}},
     {RouteId::device_config, "POST", "/device/config", {}},
     {RouteId::selftest, "POST", "/selftest", {}},
-    {RouteId::health, "GET", "/health", {}},
+    {RouteId::health, "GET", "/health", {}, false, Access::open},
     {RouteId::metrics, "GET", "/metrics", {}},
     {RouteId::events, "GET", "/events", {}},
-    {RouteId::page, "GET", "/", {}, true},
-    {RouteId::page, "GET", "/index.html", {}, true},
-    {RouteId::asset, "GET", "/static/<file>", {}, true},
+    {RouteId::page, "GET", "/", {}, true, Access::open},
+    {RouteId::page, "GET", "/index.html", {}, true, Access::open},
+    {RouteId::asset, "GET", "/static/<file>", {}, true, Access::open},
 };
+// clang-format on
 
 const RouteRow& route_row(RouteId id) {
   for (const RouteRow& row : kRoutes)
@@ -499,6 +522,12 @@ struct HttpServer::Impl {
 
   void configure();
   HandlerResponse route(const Request& req, Response& res);
+  // The steps of route(), in its order; each answers the request it stops.
+  bool accept_well_formed(const Request& req, Response& res, detail::Connection* conn) const;
+  bool admitted(const Route& found, const Request& req, Response& res) const;     // token, origin
+  bool check_route(const Route& found, const Request& req, Response& res) const;  // 404/405/400
+  std::optional<nlohmann::json> read_json_body(const BodyCheck& check, detail::Connection* conn,
+                                               Response& res) const;
   void serve_api(RouteId id, const Route& route, const Request& req, Response& res,
                  const nlohmann::json& body);
   void serve_asset(const std::string& name, Response& res);
@@ -700,15 +729,31 @@ void HttpServer::Impl::apply(const Reply& reply, Response& res) const {
   }
 }
 
+// Each step answers (and returns false, or nullopt) when the request goes no further.
 HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
   auto* conn = detail::ConnectionServer::current_connection();
+  if (!accept_well_formed(req, res, conn)) return HandlerResponse::Handled;
+  const Route found = resolve(req.path);
+  const BodyCheck body_check = check_body(req, options.max_body_bytes);
+  if (body_check.error) {
+    set_error(res, *body_check.error, body_check.message);
+    return HandlerResponse::Handled;
+  }
+  if (!admitted(found, req, res) || !check_route(found, req, res)) return HandlerResponse::Handled;
+  const std::optional<nlohmann::json> body = read_json_body(body_check, conn, res);
+  if (body) serve_api(found.id, found, req, res, *body);
+  return HandlerResponse::Handled;
+}
+
+bool HttpServer::Impl::accept_well_formed(const Request& req, Response& res,
+                                          detail::Connection* conn) const {
   const std::string_view head = conn != nullptr ? conn->stream.head() : std::string_view{};
   if (const std::string why = malformed_headers(head, req); !why.empty()) {
     // The framing of what follows is in doubt too: answer and close.
     if (conn != nullptr) conn->close_after_reply = true;
     res.set_header("Connection", "close");
     set_error(res, HttpError::bad_request, why);
-    return HandlerResponse::Handled;
+    return false;
   }
   // A parameter given twice (?since=1&since=2) has no one meaning: a reply that took the first
   // would answer a question nobody asked.
@@ -717,23 +762,22 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
     if (req.params.count(it->first) > 1) {
       set_error(res, HttpError::bad_request,
                 "query parameter '" + printable(it->first) + "' is given more than once");
-      return HandlerResponse::Handled;
+      return false;
     }
   }
-  const Route found = resolve(req.path);
-  const BodyCheck body_check = check_body(req, options.max_body_bytes);
-  if (body_check.error) {
-    set_error(res, *body_check.error, body_check.message);
-    return HandlerResponse::Handled;
-  }
-  const bool is_public =
-      found.id == RouteId::health || found.id == RouteId::page || found.id == RouteId::asset;
-  if (!is_public && !(origin_allowed(req, res) && authorized(req, res))) {
-    return HandlerResponse::Handled;
-  }
+  return true;
+}
+
+bool HttpServer::Impl::admitted(const Route& found, const Request& req, Response& res) const {
+  // An unknown path needs the token too: without it, nobody learns which paths exist.
+  if (found.id != RouteId::none && route_row(found.id).access == Access::open) return true;
+  return origin_allowed(req, res) && authorized(req, res);
+}
+
+bool HttpServer::Impl::check_route(const Route& found, const Request& req, Response& res) const {
   if (found.id == RouteId::none) {
     set_error(res, HttpError::not_found, "no such path: " + req.path);
-    return HandlerResponse::Handled;
+    return false;
   }
   const RouteRow& row = route_row(found.id);
   const std::string allowed(row.method);
@@ -741,45 +785,45 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
     set_error(res, HttpError::method_not_allowed,
               req.method + " is not allowed on " + req.path + "; use " + allowed);
     res.set_header("Allow", allowed);
-    return HandlerResponse::Handled;
+    return false;
   }
   if (const std::string why = unknown_params(row, req); !why.empty()) {
     set_error(res, HttpError::bad_request, why);
-    return HandlerResponse::Handled;
+    return false;
   }
+  return true;
+}
 
-  nlohmann::json body;  // null when empty
-  if (body_check.length > 0) {
-    std::string text;
-    if (conn == nullptr || !conn->stream.read_body(body_check.length, text)) {
-      if (conn != nullptr) conn->close_after_reply = true;
-      set_error(res, HttpError::request_timeout, "request body not received in time");
-      return HandlerResponse::Handled;
-    }
-    if (json_depth(text) > kMaxJsonDepth) {
-      set_error(res, HttpError::bad_json, "request body nests too deeply");
-      return HandlerResponse::Handled;
-    }
-    ParsedJson parsed = parse_json_text(text);
-    if (!parsed.error.empty()) {
-      set_error(res, HttpError::bad_json, "request body " + parsed.error);
-      return HandlerResponse::Handled;
-    }
-    body = std::move(parsed.value);
-    if (!body.is_object()) {
-      set_error(res, HttpError::bad_body, "request body must be a JSON object");
-      return HandlerResponse::Handled;
-    }
+std::optional<nlohmann::json> HttpServer::Impl::read_json_body(const BodyCheck& check,
+                                                               detail::Connection* conn,
+                                                               Response& res) const {
+  if (check.length == 0) return nlohmann::json();  // null when empty
+  std::string text;
+  if (conn == nullptr || !conn->stream.read_body(check.length, text)) {
+    if (conn != nullptr) conn->close_after_reply = true;
+    set_error(res, HttpError::request_timeout, "request body not received in time");
+    return std::nullopt;
   }
-  serve_api(found.id, found, req, res, body);
-  return HandlerResponse::Handled;
+  if (json_depth(text) > kMaxJsonDepth) {
+    set_error(res, HttpError::bad_json, "request body nests too deeply");
+    return std::nullopt;
+  }
+  ParsedJson parsed = parse_json_text(text);
+  if (!parsed.error.empty()) {
+    set_error(res, HttpError::bad_json, "request body " + parsed.error);
+    return std::nullopt;
+  }
+  if (!parsed.value.is_object()) {
+    set_error(res, HttpError::bad_body, "request body must be a JSON object");
+    return std::nullopt;
+  }
+  return std::move(parsed.value);
 }
 
 void HttpServer::Impl::serve_api(RouteId id, const Route& route, const Request& req, Response& res,
                                  const nlohmann::json& body) {
-  const bool exported =
-      req.has_param("format") && (id == RouteId::result || id == RouteId::session_result);
-  if (id == RouteId::samples || id == RouteId::session_samples || exported) {
+  const Bulk bulk = id == RouteId::none ? Bulk::no : route_row(id).bulk;
+  if (bulk == Bulk::always || (bulk == Bulk::with_format && req.has_param("format"))) {
     serve_bulk(id, route, req, res);
     return;
   }
