@@ -3,6 +3,7 @@
 // small glyphs of the sensor turned into its pose now and into the pose wanted (the field as a
 // fixed arrow beside it) and, on the map, a marker of the current direction. Directions are those of the coverage shown (the fit's
 // calibrated K (m − b) when there is one), in the sensor's axes.
+import { acceptanceState } from './acceptance.js';
 import { $, setText } from './format.js';
 import { prepare } from './canvas.js';
 
@@ -44,23 +45,66 @@ function axisName(d) {
   return `${d[a] < 0 ? '−' : '+'}${'XYZ'[a]}`;
 }
 
-// Renders the guidance; current = unit direction of the latest sample (or null); state = the
-// daemon's (idle, collecting, stopped). A pose is asked for only while collecting: after a stop
-// no turn adds samples, so what is left is to fit or to start again.
-export function renderGuide(coverage, current, state) {
+// What a fit of the stopped session says and what to do next, in the guidance's and the live
+// panel's words: {what: "verdict poor (low coverage), acceptance FAIL", next: "Start a new ..."}.
+export function afterFit(result) {
+  const quality = (result && result.quality) || {};
+  const verdict = quality.verdict || 'unknown';
+  const issues = (quality.issues || []).map((issue) => String(issue.code).toLowerCase().replaceAll('_', ' '));
+  const acceptance = acceptanceState(result && result.acceptance);
+  const coverage = (result && result.coverage) || {};
+  const missing = (coverage.regions_total || 0) - (coverage.regions_hit || 0);
+  const what = `verdict ${verdict}${issues.length ? ` (${issues.join(', ')})` : ''}` +
+               `${acceptance ? `, acceptance ${acceptance === 'fail' ? 'FAIL' : 'pass'}` : ''}`;
+  const again = `start a new session${missing > 0 ? ` and turn the device through the ${missing} regions it missed` : ''}, then Fit again`;
+  let next;
+  if (verdict === 'good' && acceptance !== 'fail') {
+    next = 'Download the calibration from the result below (JSON, C, ArduPilot, PX4), or Start a new session to Verify it.';
+  } else if (verdict === 'marginal' && acceptance !== 'fail') {
+    next = `Usable with care (the result says why); for a good one, ${again}.`;
+  } else {
+    next = `Do not use it: ${again}.`;
+  }
+  return { what, next };
+}
+
+// Renders the guidance. coverage: the one the map shows; current: unit direction of the latest
+// sample (or null); state: the daemon's (idle, collecting, stopped); device: deviceCondition()
+// of /status device; fitted: the stopped session's own result, or null. A pose is asked for only
+// while collecting with the device sending: after a stop no turn adds samples, so what is left is
+// to fit (or, once fitted, what its verdict says); with the device gone no turn is recorded, and
+// the direction last seen is not the sensor's now.
+export function renderGuide({ coverage, current, state, device, fitted }) {
   const guide = $('guide');
   let want = wantedDirection(coverage ? coverage.hit : null);
+  const gone = device && device.gone;
   guide.dataset.state = state || '';
-  if (want && state === 'stopped') {
+  guide.dataset.device = device ? device.state : '';
+  guide.dataset.fitted = fitted ? 'true' : 'false';
+  const replug = gone ? ` ${gone}: replug it before a new session.` : '';
+  if (gone && state === 'collecting') {
     guide.dataset.axis = '';
     guide.dataset.want = '';
-    const seen = want.done ? 'every region of the sphere seen' : `${want.missing} regions of the sphere not seen`;
-    setText('guide-text', `Session stopped (${seen}): Fit to calibrate it, or Start a new session` +
-                              `${want.done ? '' : ' and turn the device through the regions it missed'}.`);
+    setText('guide-text', `${gone}: replug it before turning further. No turn is recorded until it is ` +
+                              'back; the session goes on collecting then.');
+    want = null;
+    current = null;
+  } else if (want && state === 'stopped') {
+    guide.dataset.axis = '';
+    guide.dataset.want = '';
+    if (fitted) {
+      const { what, next } = afterFit(fitted.result);
+      setText('guide-text', `Session fitted: ${what}. ${next}${replug}`);
+    } else {
+      const seen = want.done ? 'every region of the sphere seen' : `${want.missing} regions of the sphere not seen`;
+      setText('guide-text', `Session stopped (${seen}): Fit to calibrate it, or Start a new session` +
+                                `${want.done ? '' : ' and turn the device through the regions it missed'}.${replug}`);
+    }
     want = null;
   } else if (!want) {
     guide.dataset.axis = '';
-    setText('guide-text', 'Start a session and turn the device: the guidance follows the map.');
+    setText('guide-text', gone ? `${gone}: replug it, then Start a session and turn the device.`
+                               : 'Start a session and turn the device: the guidance follows the map.');
   } else if (want.done) {
     guide.dataset.axis = '';
     setText('guide-text', 'Every region of the sphere has been seen.');
@@ -73,9 +117,16 @@ export function renderGuide(coverage, current, state) {
                 `the equator (south of it: up and to the north). ${want.near} of the ${want.missing} missing ` +
                 'regions lie within 60° of that pose.');
   }
-  drawGlyph($('glyph-now'), current, 'now');
+  const nowUnknown = gone && state === 'collecting'
+    ? `not current, ${device.state === 'stale' ? 'the device sends nothing' : 'the device is disconnected'}`
+    : 'not known yet';
+  // The caption too: a glyph of the sensor with no arrow would read as "now" otherwise.
+  $('glyph-now').dataset.current = current ? 'true' : 'false';
+  setText('glyph-now-caption', gone && state === 'collecting' ? 'sensor: not current' : 'sensor now');
+  drawGlyph($('glyph-now'), current, 'now', nowUnknown);
   drawGlyph($('glyph-want'), want && !want.done ? want.direction : null, 'wanted',
-            state === 'stopped' ? 'none, the session stopped' : 'not known yet');
+            state === 'stopped' ? 'none, the session stopped'
+                                : gone && state === 'collecting' ? 'none until the device is back' : 'not known yet');
 }
 
 // The field's direction in the room as the glyphs draw it: down and to the north (into the

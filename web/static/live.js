@@ -1,9 +1,11 @@
 // The live fit while collecting (the daemon fits a snapshot every ~2 s; /status "live_fit"):
 // b, the field, σ, every quality figure beside its limit, and "ready to stop" once all pass.
-// After a stop it is labelled the stopped session's last live fit, with what to do next.
+// After a stop it is labelled the stopped session's last live fit, with what to do next (once
+// the session is fitted, what its verdict says); while the device is gone it says so first.
 // Shown only for the session on screen; its K, b calibrate the plotted cloud until a fit of
 // this session's own replaces it (result.js decides which calibration the plots use).
 import { $, escapeHtml, fmt, fmtPm, fromMicrotesla, setText, unitName } from './format.js';
+import { afterFit } from './guide.js';
 
 let live = null;  // the status's live_fit when it belongs to the session shown
 
@@ -36,50 +38,66 @@ function checkName(code) {
   return typeof name === 'function' ? name(live.units) : name;
 }
 
-export function onStatus(status) {
+// situation: {gone, fitted}: why the device is gone (deviceCondition's words) or null, and the
+// stopped session's own result or null; both change what the panel says to do.
+export function onStatus(status, situation = {}) {
   earthUt = status.earth_field_ut || null;
   const session = status.session;
   const fit = status.live_fit;
   live = fit && session && fit.session_id === session.id ? fit : null;
   const card = $('live-card');
   const collecting = status.state === 'collecting';
+  const gone = situation.gone || null;
+  const fitted = situation.fitted || null;
   // After a stop the live fit is the session's last one: nothing is "ready to stop" any more.
   const stopped = Boolean(live) && !collecting;
   card.dataset.state = !live ? 'none' : stopped ? 'stopped' : live.ready_to_stop ? 'ready' : 'not-ready';
-  const key = live ? `${live.session_id} ${live.samples}` : 'none';
-  if (card.dataset.key === key && card.dataset.collecting === String(collecting)) return;
+  card.dataset.device = gone ? 'gone' : '';
+  const key = `${live ? `${live.session_id} ${live.samples}` : 'none'} ${collecting} ${gone} ${fitted ? fitted.seq : ''}`;
+  if (card.dataset.key === key) return;
   card.dataset.key = key;
-  card.dataset.collecting = String(collecting);
   setText('live-title', stopped ? 'Last live fit of the stopped session' : 'Live fit');
-  render(collecting, stopped ? session.stop_reason : null);
+  render(collecting, { stopReason: stopped ? session.stop_reason : null, gone, fitted });
 }
 
-// What to do once the session stopped (stopReason: the session's, may be null).
-function afterStop(stopReason) {
-  return `Session stopped${stopReason ? ` (${stopReason})` : ''}: this was its last live fit. ` +
-         'Fit to calibrate it, or Start a new session.';
+// What to do once the session stopped (stopReason: the session's, may be null; fitted: its own
+// result, whose verdict then says what to do).
+function afterStop(stopReason, fitted) {
+  const why = stopReason ? ` (${stopReason})` : '';
+  if (fitted) {
+    const { what, next } = afterFit(fitted.result);
+    return `Session stopped${why} and fitted: ${what}. This was its last live fit. ${next}`;
+  }
+  return `Session stopped${why}: this was its last live fit. Fit to calibrate it, or Start a new session.`;
 }
 
-function render(collecting, stopReason) {
+function render(collecting, { stopReason, gone, fitted }) {
   const ready = $('live-ready');
   const stopped = !collecting && live;
+  // While collecting with the device gone no turn is recorded: say so before any advice.
+  const away = collecting && gone ? `${gone}: replug it before turning further. ` : '';
   if (!live) {
-    ready.textContent = collecting ? 'Collecting: the first live fit comes after 50 samples.' : 'No live fit (it runs while collecting).';
+    ready.textContent = collecting ? `${away}Collecting: the first live fit comes after 50 samples.`
+                                   : 'No live fit (it runs while collecting).';
     $('live-facts').innerHTML = '';
     $('live-checks').innerHTML = '';
     return;
   }
   if (live.refusal) {
-    ready.textContent = stopped ? `${afterStop(stopReason)} It fitted nothing (${live.refusal.message}).`
-                                : `Keep turning: no fit yet (${live.refusal.message}).`;
+    ready.textContent = stopped ? `${afterStop(stopReason, fitted)} It fitted nothing (${live.refusal.message}).`
+                                : `${away || 'Keep turning: '}no fit yet (${live.refusal.message}).`;
     $('live-facts').innerHTML = '';
     $('live-checks').innerHTML = '';
     return;
   }
   const failing = live.quality.checks.filter((c) => !c.pass).map((c) => checkName(c.code));
   if (stopped) {
-    ready.textContent = `${afterStop(stopReason)} ${live.ready_to_stop ? 'Its coverage and quality passed.'
-                                                                       : `Not there: ${failing.join(', ') || 'not all checks pass'}.`}`;
+    ready.textContent = `${afterStop(stopReason, fitted)} ${live.ready_to_stop ? 'Its coverage and quality passed.'
+                                                                               : `Not there: ${failing.join(', ') || 'not all checks pass'}.`}`;
+  } else if (away) {
+    // What was collected is kept: Stop and Fit need no device.
+    ready.textContent = live.ready_to_stop ? `${away}What came before passes coverage and quality: Stop, then Fit.`
+                                           : `${away}Not there yet: ${failing.join(', ') || 'not all checks pass'}.`;
   } else {
     ready.textContent = live.ready_to_stop ? 'Ready to stop: coverage and quality pass — press Stop, then Fit.'
                                            : `Keep turning: ${failing.join(', ') || 'not all checks pass'} not there yet.`;

@@ -20,7 +20,7 @@ import * as result from './result.js';
 import * as samples from './samples.js';
 import { wireDownloads } from './exports.js';
 import { renderVerification } from './verify.js';
-import { renderButtons, renderConnection, renderStatus, wireCounters } from './state.js';
+import { deviceCondition, renderButtons, renderConnection, renderStatus, wireCounters } from './state.js';
 import { runEvents } from './stream.js';
 
 let lastStatus = null;
@@ -63,13 +63,18 @@ function render(status) {
   document.body.dataset.state = status.state || '';
   setUnitTable(status.unit_table);  // before anything names a unit
   renderStatus(status);
-  live.onStatus(status);
+  const sensor = deviceCondition(status.device);
+  // The session's own result as bound at the last status (a result that just came is bound by
+  // result.onStatus below and read at the next render).
+  const fitted = status.state === 'stopped' ? result.finalResult() : null;
+  live.onStatus(status, { gone: sensor.gone, fitted });
   result.onStatus(status);
   const [coverage, source, calibration] = coverageToShow(status);
-  renderCoverage(coverage, source);
-  const current = currentDirection(status, calibration);
+  renderCoverage(coverage, source, status.session);
+  // With the device gone the newest sample is not where the sensor points now.
+  const current = sensor.gone ? null : currentDirection(status, calibration);
   setMarker(current);
-  renderGuide(coverage, current, status.state);
+  renderGuide({ coverage, current, state: status.state, device: sensor, fitted });
   renderButtons(status, reachable, busy);
   reviewError(status.state, reconnectedPending);
   reconnectedPending = false;

@@ -15,6 +15,9 @@ let loadingSeq = null;
 
 export const shownResult = () => shown;
 
+// The result shown when it is the session's own final one (bound 'current'), else null.
+export const finalResult = () => (shown && $('result-card').dataset.binding === 'current' ? shown : null);
+
 // On every status: fetch a new result when the daemon has one, then (re)bind it.
 export function onStatus(status) {
   const latest = status.latest_result;

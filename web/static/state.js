@@ -31,20 +31,25 @@ function renderUnitChoice(units) {
   if (select.options[0].text !== label) select.options[0].text = label;
 }
 
+// The device as the page speaks of it: connected ('true'), open but silent ('stale'), or not
+// connected ('false'), with the badge's words and, when it is gone, why in the daemon's words
+// (/status device.error). The badge, the guidance and the live fit read it from here.
+export function deviceCondition(device) {
+  const d = device || {};
+  if (!d.connected) {
+    return { state: 'false', badge: `device disconnected${d.error ? `: ${d.error}` : ''}`,
+             gone: `The device is disconnected${d.error ? ` (${d.error})` : ''}` };
+  }
+  if (d.stale) {
+    return { state: 'stale', badge: `device stale (${d.path || '?'})`,
+             gone: `The device sends nothing${d.error ? ` (${d.error})` : ` (${d.path || '?'} is open, no frames come)`}` };
+  }
+  return { state: 'true', badge: `device ${d.path || ''}${d.chip ? ` · ${d.chip}` : ''}`, gone: null };
+}
+
 function renderDevice(device) {
   const el = $('device');
-  let state;
-  let text;
-  if (!device.connected) {
-    state = 'false';
-    text = `device disconnected${device.error ? `: ${device.error}` : ''}`;
-  } else if (device.stale) {
-    state = 'stale';
-    text = `device stale (${device.path || '?'})`;
-  } else {
-    state = 'true';
-    text = `device ${device.path || ''}${device.chip ? ` · ${device.chip}` : ''}`;
-  }
+  const { state, badge: text } = deviceCondition(device);
   el.dataset.connected = state;
   if (el.textContent !== text) el.textContent = text;
   const age = device.last_frame_age_s;
