@@ -48,8 +48,23 @@ const SOURCES = {
   estimate: 'estimate from the raw directions (until the first live fit)',
 };
 
-// coverage {fraction, regions_total, regions_hit, hit}; source: result, live or estimate.
-export function renderCoverage(coverage, source = 'estimate') {
+// A stopped session shown by its estimate gets no live fit any more: why, by its stop reason.
+const STOPPED_ESTIMATE = {
+  daemon_restart: 'estimate from the raw directions: a live fit is not kept across a restart of ' +
+                      'magcald; Fit the session for the fit\'s coverage',
+  other: 'estimate from the raw directions: the session stopped before its first live fit; Fit ' +
+             'it for the fit\'s coverage',
+};
+
+// The words under the map for what it shows (session: /status session, may be null).
+function sourceText(source, session) {
+  if (source !== 'estimate' || !session || session.state === 'collecting') return SOURCES[source] || '';
+  return STOPPED_ESTIMATE[session.stop_reason] || STOPPED_ESTIMATE.other;
+}
+
+// coverage {fraction, regions_total, regions_hit, hit}; source: result, live or estimate;
+// session: whose coverage it is (/status session), for the estimate's words.
+export function renderCoverage(coverage, source = 'estimate', session = null) {
   const hit = coverage && typeof coverage.hit === 'string' ? coverage.hit : '';
   const total = coverage ? coverage.regions_total || BANDS * SECTORS : BANDS * SECTORS;
   const count = coverage ? coverage.regions_hit || 0 : 0;
@@ -58,7 +73,7 @@ export function renderCoverage(coverage, source = 'estimate') {
   canvas.dataset.hit = String(count);
   canvas.dataset.total = String(total);
   canvas.dataset.source = source;
-  setText('coverage-source', SOURCES[source] || '');
+  setText('coverage-source', sourceText(source, session));
   const label = `coverage map: ${count} of ${total} regions seen`;
   if (canvas.getAttribute('aria-label') !== label) canvas.setAttribute('aria-label', label);
   setText('coverage-pct', `${(fraction * 100).toFixed(0)} %`);
