@@ -3,7 +3,7 @@
 // accessibility in every state, in the light and the dark scheme (0 violations; the runs go to
 // DIR/axe.json).
 //
-//   node test.mjs --magcald PATH --magcal-sim PATH --out DIR
+//   node test.mjs --magcald PATH --magcal-sim PATH --out DIR [--parts open,restart,...]
 //
 // Part 1 (no token): the page loads and streams status; Start fills the coverage map while
 // collecting; the live fit updates, calibrates the cloud and says "ready to stop"; samples come
@@ -13,8 +13,12 @@
 // after a result labels the old result as another session's and never applies it, a fit while
 // collecting is preliminary, Verify shows POST /verify.
 // Part 3 (restart): the daemon stopped and started again with the page open — everything live is
-// marked stale at once, buttons disabled, retries back off, and all is live again afterwards.
-// Part 4 (cap=45): the guidance names the missing hemisphere in the sensor's terms.
+// marked stale at once, buttons disabled, retries back off, and all is live again afterwards;
+// the stopped session's map says why it shows an estimate.
+// Part 4 (cap=45): the guidance names the missing hemisphere in the sensor's terms; the history
+// row of the collecting session follows it; after a stop and a fit it speaks of the verdict.
+// Part 8 (a bridge on a pty, frozen then killed): the guidance says the device is gone, asks to
+// replug it and asks for no pose.
 // Part 6 (--units mG): every unit the page shows is the daemon's, as /status names it.
 // Part 7 (23 sessions): the history shows the newest 20 and how many there are, all of them when
 // asked, and each row's samples CSV is that session's own.
@@ -819,6 +823,7 @@ async function partGuidance(context) {
   await waitFor('the live fit of the cap', async () => (await data(page, '#coverage', 'source')) === 'live' &&
                                                       Number(await page.locator('#live-samples').textContent({ timeout: 1000 })
                                                                         .catch(() => '0')) >= 400, 30000);
+  await historyRowFollows(page, base);
   const guide = await text(page, '#guide-text');
   const axis = await data(page, '#guide', 'axis');
   const want = (await data(page, '#guide', 'want')).split(',').map(Number);
@@ -878,7 +883,115 @@ async function partGuidance(context) {
             liveTitle === 'Last live fit of the stopped session',
         `guidance: after the stop the live fit is the stopped session's last ("${liveTitle}": "${liveAfter}")`);
   await checkAxe(page, 'session stopped by the daemon');
+  // Fitted from the page: the guidance and the live panel speak of the result, not of a fit to do.
+  await page.click('#fit');
+  await waitFor('the guidance after the fit', async () => (await data(page, '#guide', 'fitted')) === 'true', 20000);
+  const fitted = await apiJson(base, '/result');
+  const verdict = fitted.quality.verdict;
+  const guideFitted = await text(page, '#guide-text');
+  await waitFor('the live panel after the fit', async () => (await text(page, '#live-ready')).includes('fitted'));
+  const liveFitted = await text(page, '#live-ready');
+  check(guideFitted.startsWith(`Session fitted: verdict ${verdict}`) && !/Fit to calibrate/.test(guideFitted) &&
+            (verdict === 'good' || /Start a new session/i.test(guideFitted)) &&
+            liveFitted.includes(`fitted: verdict ${verdict}`) && !/Fit to calibrate/.test(liveFitted),
+        `guidance: after a fit the guide and the live panel speak of its verdict ("${guideFitted}"; "${liveFitted}")`);
+  await checkAxe(page, 'session stopped by the daemon, then fitted');
   check(problems.length === 0, 'guidance: no page errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+}
+
+// While collecting, the session's row in the history follows /status (samples, coverage) with
+// no refetch of the list: the count in the row is the session panel's, and grows.
+async function historyRowFollows(page, base) {
+  const id = (await apiJson(base, '/status')).session.id;
+  let fetches = 0;
+  const count = (request) => {
+    if (new URL(request.url()).pathname === '/sessions') fetches += 1;
+  };
+  const row = `#history tr[data-session="${id}"]`;
+  await waitFor('the collecting session in the history', async () => (await page.locator(row).count()) === 1);
+  page.on('request', count);
+  const seen = [];
+  await waitFor('the row to follow the samples', async () => {
+    const [inRow, inPanel, coverage] = await page.evaluate((selector) => {
+      const tr = document.querySelector(selector);
+      return [tr.querySelector('[data-col="samples"]').textContent, document.getElementById('samples').textContent,
+              tr.querySelector('[data-col="coverage"]').textContent];
+    }, row);
+    if (inRow === inPanel && /^\d+ %$/.test(coverage) && !seen.includes(inRow)) seen.push(inRow);
+    return seen.length >= 3;
+  }, 20000, 100);
+  page.off('request', count);
+  check(seen.every((n, i) => i === 0 || Number(n) > Number(seen[i - 1])) && fetches === 0,
+        `history: the collecting session's row follows the session panel (${seen.join(' → ')} samples) ` +
+            `with ${fetches} refetches of /sessions`);
+}
+
+// ------------------------------------------------------------------ part 8: the device gone
+
+// A bridge (magcal-sim on a pty) frozen, then killed, mid-session: the guidance says the device
+// is gone, in /status device.error's words once it is disconnected, and asks to replug it; no pose
+// is asked for, the "sensor now" glyph and the map marker are not shown as current, and the live
+// panel says so before its advice.
+async function partDeviceGone(context) {
+  const sim = spawn(magcalSim, ['--pty', '--rate', '160'], { stdio: ['ignore', 'pipe', 'ignore'] });
+  daemons.push(sim);
+  cleanups.push(() => {
+    sim.kill('SIGCONT');
+    sim.kill('SIGTERM');
+  });
+  const ptyPath = await new Promise((resolve, reject) => {
+    let out = '';
+    sim.stdout.on('data', (chunk) => {
+      out += chunk;
+      if (out.includes('\n')) resolve(out.split('\n')[0].trim());
+    });
+    sim.on('exit', (code) => reject(new Error(`magcal-sim exited (${code}) before naming its pty`)));
+  });
+  const { base } = await startDaemon('gone', ['--stale-after', '1'], null, '', ptyPath);
+  const page = await context.newPage();
+  const problems = watchPage(page, 'gone');
+  await page.goto(`${base}/`);
+  await waitFor('the device connected', async () => (await data(page, '#device', 'connected')) === 'true', 20000);
+  await page.click('#start');
+  await waitFor('a pose asked for', async () => (await data(page, '#guide', 'axis')) !== '' &&
+                                               (await data(page, '#glyph-now', 'current')) === 'true', 30000);
+  const asked = await text(page, '#guide-text');
+  check(asked.startsWith('Next:'), `device gone: with the device sending, the guide asks for a pose ("${asked}")`);
+
+  const gone = async (state) => {
+    await waitFor(`the guidance for a device ${state}`, async () => (await data(page, '#guide', 'device')) === state, 20000);
+    const guide = await text(page, '#guide-text');
+    const live = await text(page, '#live-ready');
+    const glyph = await page.locator('#glyph-now').getAttribute('aria-label');
+    const caption = await text(page, '#glyph-now-caption');
+    const shown = { guide, live, glyph, caption, axis: await data(page, '#guide', 'axis'),
+                    current: await data(page, '#glyph-now', 'current'), marker: await data(page, '#coverage', 'marker') };
+    const noPose = !/Next:|turn the sensor so|Keep turning/.test(guide + live) && shown.axis === '' &&
+                   shown.current === 'false' && /not current/.test(glyph) && caption === 'sensor: not current' &&
+                   shown.marker === '';
+    return { ...shown, noPose };
+  };
+  sim.kill('SIGSTOP');
+  const stale = await gone('stale');
+  check(stale.noPose && /^The device sends nothing/.test(stale.guide) && /replug it/.test(stale.guide) &&
+            /^The device sends nothing/.test(stale.live),
+        `device gone: a silent bridge is said, with no pose ("${stale.guide}"; "${stale.live}")`, JSON.stringify(stale));
+  await checkAxe(page, 'device stale while collecting');
+  sim.kill('SIGCONT');
+  await waitFor('a pose asked for again', async () => (await data(page, '#guide', 'device')) === 'true' &&
+                                                     (await data(page, '#glyph-now', 'current')) === 'true', 20000);
+  check(true, 'device gone: the guidance comes back with the frames');
+  sim.kill('SIGKILL');
+  const unplugged = await gone('false');
+  const error = (await apiJson(base, '/status')).device.error;
+  check(unplugged.noPose && typeof error === 'string' && error.length > 0 && unplugged.guide.includes(error) &&
+            /replug it/.test(unplugged.guide) && unplugged.live.includes(error),
+        `device gone: an unplugged bridge is said in /status device.error's words ("${unplugged.guide}")`,
+        JSON.stringify({ error, unplugged }));
+  await page.screenshot({ path: path.join(outDir, 'browser-device-gone.png') });
+  await checkAxe(page, 'device disconnected while collecting');
+  check(problems.length === 0, 'device gone: no page errors or requests leaving the rig', problems.join('; '));
   await page.close();
 }
 
@@ -1244,6 +1357,11 @@ async function partRestart(context) {
             await page.locator('#stop').isDisabled() && !(await page.locator('#fit').isDisabled()),
         `restart: buttons follow the restarted daemon (session ${status.session.state}, ${status.session.stop_reason})`);
   check(await data(page, '#device', 'connected') === 'true', 'restart: the device pill is live again');
+  // The stopped session gets no live fit again: the map's estimate says why, not "until the first".
+  await waitFor('the map after the restart', async () => (await data(page, '#coverage', 'source')) === 'estimate');
+  const source = await text(page, '#coverage-source');
+  check(/restart/.test(source) && !/until the first live fit/.test(source),
+        `restart: the map words the stopped session's estimate for what it is ("${source}")`);
   check(problems.length === 0, 'restart: no page errors or requests leaving the rig', problems.join('; '));
   await page.close();
 }
@@ -1304,17 +1422,18 @@ async function partToken(context) {
 
 // ------------------------------------------------------------------ main
 
+// Every part in the order run; `--parts restart,guidance` runs those only (ctest runs all).
+const PARTS = { open: partOpen, restart: partRestart, guidance: partGuidance, gone: partDeviceGone,
+                units: partUnits, history: partHistory, device: partDevice, token: partToken };
+const partsIndex = process.argv.indexOf('--parts');
+const chosen = partsIndex < 0 ? Object.keys(PARTS) : process.argv[partsIndex + 1].split(',');
+
 let failed = false;
 try {
   check(fs.existsSync(magcald), `magcald exists (${magcald})`);
+  for (const name of chosen) if (!PARTS[name]) throw new Error(`no part ${name} (${Object.keys(PARTS).join(', ')})`);
   const context = await openBrowser();
-  await partOpen(context);
-  await partRestart(context);
-  await partGuidance(context);
-  await partUnits(context);
-  await partHistory(context);
-  await partDevice(context);
-  await partToken(context);
+  for (const name of chosen) await PARTS[name](context);
 } catch (error) {
   failed = true;
   console.error(error && error.stack ? error.stack : error);
