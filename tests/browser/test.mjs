@@ -914,9 +914,10 @@ async function historyRowFollows(page, base) {
   const seen = [];
   await waitFor('the row to follow the samples', async () => {
     const [inRow, inPanel, coverage] = await page.evaluate((selector) => {
+      // The row's cells: session, state, samples (then its CSV link), coverage.
       const tr = document.querySelector(selector);
-      return [tr.querySelector('[data-col="samples"]').textContent, document.getElementById('samples').textContent,
-              tr.querySelector('[data-col="coverage"]').textContent];
+      return [tr.cells[2].textContent.split(' ')[0], document.getElementById('samples').textContent,
+              tr.cells[3].textContent];
     }, row);
     if (inRow === inPanel && /^\d+ %$/.test(coverage) && !seen.includes(inRow)) seen.push(inRow);
     return seen.length >= 3;
@@ -954,8 +955,9 @@ async function partDeviceGone(context) {
   await page.goto(`${base}/`);
   await waitFor('the device connected', async () => (await data(page, '#device', 'connected')) === 'true', 20000);
   await page.click('#start');
+  const glyphNow = () => page.locator('#glyph-now').getAttribute('aria-label');
   await waitFor('a pose asked for', async () => (await data(page, '#guide', 'axis')) !== '' &&
-                                               (await data(page, '#glyph-now', 'current')) === 'true', 30000);
+                                               /along the sensor's/.test(await glyphNow()), 30000);
   const asked = await text(page, '#guide-text');
   check(asked.startsWith('Next:'), `device gone: with the device sending, the guide asks for a pose ("${asked}")`);
 
@@ -980,7 +982,7 @@ async function partDeviceGone(context) {
   await checkAxe(page, 'device stale while collecting');
   sim.kill('SIGCONT');
   await waitFor('a pose asked for again', async () => (await data(page, '#guide', 'device')) === 'true' &&
-                                                     (await data(page, '#glyph-now', 'current')) === 'true', 20000);
+                                                     /along the sensor's/.test(await glyphNow()), 20000);
   check(true, 'device gone: the guidance comes back with the frames');
   sim.kill('SIGKILL');
   const unplugged = await gone('false');
