@@ -885,11 +885,15 @@ async function partGuidance(context) {
   await checkAxe(page, 'session stopped by the daemon');
   // Fitted from the page: the guidance and the live panel speak of the result, not of a fit to do.
   await page.click('#fit');
-  await waitFor('the guidance after the fit', async () => (await data(page, '#guide', 'fitted')) === 'true', 20000);
-  const fitted = await apiJson(base, '/result');
-  const verdict = fitted.quality.verdict;
+  await waitFor('the session\'s own result on the page', async () => (await data(page, '#result-card', 'binding')) === 'current', 20000);
+  const verdict = (await apiJson(base, '/result')).quality.verdict;
+  try {
+    await waitFor('the guidance and the live panel after the fit', async () =>
+      (await text(page, '#guide-text')).includes(`verdict ${verdict}`) && (await text(page, '#live-ready')).includes(`verdict ${verdict}`), 5000);
+  } catch (_) {
+    // reported by the check below, with both texts
+  }
   const guideFitted = await text(page, '#guide-text');
-  await waitFor('the live panel after the fit', async () => (await text(page, '#live-ready')).includes('fitted'));
   const liveFitted = await text(page, '#live-ready');
   check(guideFitted.startsWith(`Session fitted: verdict ${verdict}`) && !/Fit to calibrate/.test(guideFitted) &&
             (verdict === 'good' || /Start a new session/i.test(guideFitted)) &&
@@ -962,11 +966,16 @@ async function partDeviceGone(context) {
   check(asked.startsWith('Next:'), `device gone: with the device sending, the guide asks for a pose ("${asked}")`);
 
   const gone = async (state) => {
-    await waitFor(`the guidance for a device ${state}`, async () => (await data(page, '#guide', 'device')) === state, 20000);
+    await waitFor(`the badge to say the device is ${state}`, async () => (await data(page, '#device', 'connected')) === state, 20000);
+    try {
+      await waitFor(`the guidance for a device ${state}`, async () => (await data(page, '#guide', 'device')) === state, 5000);
+    } catch (_) {
+      // reported by the checks below, with what the page says
+    }
     const guide = await text(page, '#guide-text');
     const live = await text(page, '#live-ready');
     const glyph = await page.locator('#glyph-now').getAttribute('aria-label');
-    const caption = await text(page, '#glyph-now-caption');
+    const caption = await page.locator('#glyph-now').evaluate((el) => el.closest('figure').querySelector('figcaption').textContent);
     const shown = { guide, live, glyph, caption, axis: await data(page, '#guide', 'axis'),
                     current: await data(page, '#glyph-now', 'current'), marker: await data(page, '#coverage', 'marker') };
     const noPose = !/Next:|turn the sensor so|Keep turning/.test(guide + live) && shown.axis === '' &&
