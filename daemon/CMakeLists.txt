@@ -8,6 +8,7 @@ add_library(magcald_core STATIC
   src/sd_notify.cpp
   src/serial_port.cpp
   src/storage.cpp
+  src/samples_reader.cpp
   src/utc_time.cpp
   src/sample_chunks.cpp
   src/session.cpp

@@ -8,6 +8,7 @@
 
 #include "api_errors.hpp"
 #include "device_identity.hpp"
+#include "log.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/fit/verify.hpp"
 #include "magcal/input/sample_file.hpp"
@@ -508,29 +509,49 @@ Reply DaemonService::session_samples(const std::string& id) {
   if (const auto extent = store_.sample_extent(); extent && extent->session_id == id)
     return samples(0);
   std::string why;
-  auto snapshot = store_.session_samples(id, &why);
-  if (!snapshot)
+  auto found = store_.session_samples_file(id, &why);
+  if (!found)
     return api_error(409, ApiError::samples_unavailable,
                      "the samples of session '" + id + "' cannot be read: " + why);
+  if (!found->file) return samples(0);  // it is the current session
   Reply reply;
   reply.content_type = "text/csv; charset=utf-8";
   reply.headers = {{"X-Magcal-Session", id},
-                   {"X-Magcal-Samples-Next", std::to_string(snapshot->samples.size())}};
-  // An older session's file is read whole, so that a cut one is refused before the first byte;
-  // its rows are formatted a slice at a time, so the reply holds the samples once, not twice.
-  constexpr std::size_t kSliceSamples = 8192;
-  auto rows = std::make_shared<const std::vector<Eigen::Vector3d>>(std::move(snapshot->samples));
-  reply.stream = [rows, next = std::size_t{0},
-                  header = samples_reply_header(snapshot->chip, snapshot->chip_source,
-                                                snapshot->units)](std::string& piece) mutable {
+                   {"X-Magcal-Samples-Next", std::to_string(found->samples)}};
+  // The file was read through before the first byte, so a cut one is refused with 409; the
+  // rows are its second pass, read and formatted a slice at a time, so a reply holds one slice
+  // whatever the file's length. A file that no longer holds them (cut, rewritten in place)
+  // cuts the reply short: the client sees no final chunk, never a shorter CSV.
+  static constexpr std::size_t kSliceSamples = 8192;
+  reply.stream = [file = std::move(found->file), left = found->samples,
+                  header = samples_reply_header(found->chip, found->chip_source, found->units),
+                  id](std::string& piece) mutable {
     piece.clear();
     if (!header.empty()) {
       piece.swap(header);
       return true;
     }
-    const std::size_t end = std::min(next + kSliceSamples, rows->size());
-    piece.reserve((end - next) * 24);
-    for (; next < end; ++next) storage::append_sample_line(piece, (*rows)[next]);
+    piece.reserve(std::min(left, kSliceSamples) * 24);
+    Eigen::Vector3d sample;
+    for (std::size_t made = 0; left > 0 && made < kSliceSamples;) {
+      switch (file->next(sample)) {
+        case storage::SamplesReader::Line::sample:
+          storage::append_sample_line(piece, sample);
+          --left;
+          ++made;
+          break;
+        case storage::SamplesReader::Line::header:
+        case storage::SamplesReader::Line::bad:  // dropped, as the check dropped it
+          break;
+        case storage::SamplesReader::Line::torn:
+        case storage::SamplesReader::Line::end:
+        case storage::SamplesReader::Line::error:
+          log::warning("GET /sessions/" + id + "/samples cut short, " + std::to_string(left) +
+                       " samples before its end: " +
+                       file->error().value_or("its samples.csv changed while it was sent"));
+          return false;
+      }
+    }
     return true;  // an empty piece, once every row is out, ends the body
   };
   return reply;

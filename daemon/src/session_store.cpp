@@ -428,6 +428,25 @@ std::optional<SessionStore::SampleExtent> SessionStore::sample_extent() {
   return SampleExtent{s->id, s->samples.size(), s->chip, chip_source_of(*s), s->units};
 }
 
+namespace {
+
+// Why an older session's samples.csv, read as `loaded` (`samples` of them), cannot stand for the
+// session that recorded `recorded`; nullopt when it can.
+std::optional<std::string> samples_unavailable(const fs::path& file,
+                                               const storage::LoadedSamples& loaded,
+                                               std::size_t samples, std::uint64_t recorded) {
+  if (loaded.error) return loaded.error;
+  if (!loaded.exists) return file.string() + " is missing";
+  if (samples >= recorded) return std::nullopt;
+  // A cut or edited file: verifying or exporting part of a session would pass for the whole.
+  return file.string() + " holds " + std::to_string(samples) + " of the " +
+         std::to_string(recorded) + " samples the session recorded" +
+         (loaded.bad_lines > 0 ? " (" + std::to_string(loaded.bad_lines) + " malformed lines)"
+                               : std::string());
+}
+
+}  // namespace
+
 std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
                                                          std::string* error) {
   fs::path file;
@@ -450,22 +469,66 @@ std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
   }
   // An older session is on disk only; reading it must not hold up the I/O thread or /status.
   storage::LoadedSamples loaded = storage::read_samples_csv(file);
-  std::optional<std::string> why = loaded.error;
-  if (!why && !loaded.exists) {
-    why = file.string() + " is missing";
-  } else if (!why && loaded.samples.size() < recorded) {
-    // A cut or edited file: verifying or exporting part of a session would pass for the whole.
-    why = file.string() + " holds " + std::to_string(loaded.samples.size()) + " of the " +
-          std::to_string(recorded) + " samples the session recorded" +
-          (loaded.bad_lines > 0 ? " (" + std::to_string(loaded.bad_lines) + " malformed lines)"
-                                : std::string());
-  }
-  if (why) {
+  if (auto why = samples_unavailable(file, loaded, loaded.samples.size(), recorded)) {
     if (error != nullptr) *error = *why;
     return std::nullopt;
   }
   snapshot.samples = std::move(loaded.samples);
   return snapshot;
+}
+
+std::optional<SessionStore::SamplesFile> SessionStore::session_samples_file(const std::string& id,
+                                                                            std::string* error) {
+  fs::path path;
+  SamplesFile found;
+  std::uint64_t recorded = 0;
+  {
+    std::lock_guard lock(mutex_);
+    const Stored* s = find_locked(id);
+    if (s == nullptr) {
+      if (error != nullptr) *error = "no session '" + id + "'";
+      return std::nullopt;
+    }
+    found = SamplesFile{id, s->chip, s->units, chip_source_of(*s), 0, nullptr};
+    if (s == current_locked()) return found;
+    path = state_dir_.session_file(s->id, StateDir::kSamplesFile).full();
+    recorded = s->sample_count;
+  }
+  // Counted as read_samples_csv would load it, so the check refuses what session_samples does.
+  auto reader = std::make_shared<storage::SamplesReader>(path);
+  storage::LoadedSamples counted;  // its counts only; the samples are not kept
+  counted.exists = reader->exists();
+  counted.error = reader->error();
+  std::size_t samples = 0;
+  Eigen::Vector3d sample;
+  for (bool more = reader->is_open(); more;) {
+    switch (reader->next(sample)) {
+      case storage::SamplesReader::Line::sample:
+        ++samples;
+        break;
+      case storage::SamplesReader::Line::bad:
+        ++counted.bad_lines;
+        break;
+      case storage::SamplesReader::Line::error:
+        counted.error = reader->error();
+        more = false;
+        break;
+      case storage::SamplesReader::Line::end:
+        more = false;
+        break;
+      case storage::SamplesReader::Line::header:
+      case storage::SamplesReader::Line::torn:
+        break;
+    }
+  }
+  if (!counted.error && reader->is_open() && !reader->rewind()) counted.error = reader->error();
+  if (auto why = samples_unavailable(path, counted, samples, recorded)) {
+    if (error != nullptr) *error = *why;
+    return std::nullopt;
+  }
+  found.samples = samples;
+  found.file = std::move(reader);
+  return found;
 }
 
 std::vector<SessionStore::ResultEntry> SessionStore::results_since(

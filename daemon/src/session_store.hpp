@@ -35,6 +35,7 @@
 #include "magcal/protocol/decoder.hpp"
 #include "magcal/units.hpp"
 #include "sample_chunks.hpp"
+#include "samples_reader.hpp"
 #include "session.hpp"
 #include "state_dir.hpp"
 #include "storage.hpp"
@@ -134,6 +135,17 @@ class SessionStore {
   // samples.csv (outside the lock). nullopt for an unknown id, or a file that is missing,
   // unreadable or holds fewer samples than the session recorded (`error` says which, when given).
   std::optional<FitSnapshot> session_samples(const std::string& id, std::string* error = nullptr);
+  // Session `id`'s samples.csv to be streamed (GET /sessions/{id}/samples): read through once
+  // and refused as session_samples refuses it, then rewound, so a reply holds one block of the
+  // file whatever its length. `file` is null for the current session: it is served from memory.
+  struct SamplesFile {
+    std::string session_id, chip, units;  // as FitSnapshot's
+    ChipSource chip_source = ChipSource::unrecorded;
+    std::size_t samples = 0;  // the samples the check counted: the rows the stream sends
+    std::shared_ptr<storage::SamplesReader> file;
+  };
+  std::optional<SamplesFile> session_samples_file(const std::string& id,
+                                                  std::string* error = nullptr);
   // Fits and verifications stored after `since_seq` (a result_seq) or, when `since_time` is
   // given, made after that ISO 8601 UTC time, oldest first, at most `limit` of them; see GET
   // /results. Each session has its latest fit and its latest verification.

@@ -7,19 +7,18 @@
 #include <cerrno>
 #include <charconv>
 #include <chrono>
-#include <cmath>
 #include <cstdlib>
 #include <cstring>
 #include <ctime>
 #include <fstream>
 #include <functional>
 #include <sstream>
-#include <string_view>
 #include <system_error>
 #include <utility>
 
 #include "magcal/input/small_file.hpp"
 #include "magcal/units.hpp"
+#include "samples_reader.hpp"
 #include "utc_time.hpp"
 
 namespace magcal::daemon::storage {
@@ -343,74 +342,40 @@ void SampleLog::close() {
   fd_ = -1;
 }
 
-namespace {
-
-bool parse_line(const char* begin, const char* end, Eigen::Vector3d& sample) {
-  const char* cursor = begin;
-  for (int axis = 0; axis < 3; ++axis) {
-    double value = 0;
-    const auto [next, error] = std::from_chars(cursor, end, value);
-    if (error != std::errc() || !std::isfinite(value)) return false;
-    sample[axis] = value;
-    cursor = next;
-    if (axis < 2) {
-      if (cursor == end || *cursor != ',') return false;
-      ++cursor;
-    }
-  }
-  return cursor == end;
-}
-
-// "x,y,z" (older daemons) or the columns named with a unit, "x_uT,y_uT,z_uT".
-bool is_samples_header(std::string_view line) {
-  if (line == "x,y,z") return true;
-  const auto unit_named = [&](int axis, std::string_view name) {
-    const auto column = parse_axis_column(name);
-    return column && column->axis == axis;
-  };
-  const auto first = line.find(',');
-  const auto second = first == std::string_view::npos ? first : line.find(',', first + 1);
-  return second != std::string_view::npos && unit_named(0, line.substr(0, first)) &&
-         unit_named(1, line.substr(first + 1, second - first - 1)) &&
-         unit_named(2, line.substr(second + 1));
-}
-
-}  // namespace
-
 LoadedSamples read_samples_csv(const fs::path& path) {
   LoadedSamples loaded;
-  StateFileText file = read_state_file(path);
-  if (!file.text) {
-    loaded.exists = file.error.has_value();
-    loaded.error = std::move(file.error);
-    loaded.not_a_file = file.not_a_file;
+  // A block at a time: the samples are held, never the file's text beside them as well.
+  SamplesReader reader(path);
+  if (!reader.is_open()) {
+    loaded.exists = reader.exists();
+    loaded.error = reader.error();
+    loaded.not_a_file = reader.not_a_file();
     return loaded;
   }
-  const std::optional<std::string>& text = file.text;
-  const char* cursor = text->data();
-  const char* const end = cursor + text->size();
-  bool first = true;
-  while (cursor < end) {
-    const char* newline =
-        static_cast<const char*>(std::memchr(cursor, '\n', static_cast<std::size_t>(end - cursor)));
-    if (newline == nullptr) {  // the last write was cut off
-      ++loaded.torn_lines;
-      break;
-    }
-    const bool header = first && is_samples_header(std::string_view(
-                                     cursor, static_cast<std::size_t>(newline - cursor)));
-    first = false;
-    Eigen::Vector3d sample;
-    if (!header) {
-      if (parse_line(cursor, newline, sample))
+  Eigen::Vector3d sample;
+  for (;;) {
+    switch (reader.next(sample)) {
+      case SamplesReader::Line::header:
+        break;
+      case SamplesReader::Line::sample:
         loaded.samples.push_back(sample);
-      else
+        break;
+      case SamplesReader::Line::bad:
         ++loaded.bad_lines;
+        break;
+      case SamplesReader::Line::torn:
+        ++loaded.torn_lines;
+        break;
+      case SamplesReader::Line::end:
+        loaded.complete_bytes = reader.complete_bytes();
+        return loaded;
+      case SamplesReader::Line::error: {  // as a file that could not be read at all
+        LoadedSamples unread;
+        unread.error = reader.error();
+        return unread;
+      }
     }
-    cursor = newline + 1;
-    loaded.complete_bytes = static_cast<std::size_t>(cursor - text->data());
   }
-  return loaded;
 }
 
 std::optional<std::string> truncate_file(const StatePath& path, std::size_t size) {

@@ -1,0 +1,156 @@
+#include "samples_reader.hpp"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <charconv>
+#include <cmath>
+#include <cstring>
+#include <string_view>
+#include <utility>
+
+#include "magcal/units.hpp"
+
+namespace magcal::daemon::storage {
+
+namespace {
+
+// Large enough that a read() costs little beside parsing its ~1,100 lines, small enough to be
+// nothing beside the daemon's 10 MB.
+constexpr std::size_t kBlockBytes = std::size_t{64} << 10;
+
+bool parse_line(const char* begin, const char* end, Eigen::Vector3d& sample) {
+  const char* cursor = begin;
+  for (int axis = 0; axis < 3; ++axis) {
+    double value = 0;
+    const auto [next, error] = std::from_chars(cursor, end, value);
+    if (error != std::errc() || !std::isfinite(value)) return false;
+    sample[axis] = value;
+    cursor = next;
+    if (axis < 2) {
+      if (cursor == end || *cursor != ',') return false;
+      ++cursor;
+    }
+  }
+  return cursor == end;
+}
+
+// "x,y,z" (older daemons) or the columns named with a unit, "x_uT,y_uT,z_uT".
+bool is_samples_header(std::string_view line) {
+  if (line == "x,y,z") return true;
+  const auto unit_named = [&](int axis, std::string_view name) {
+    const auto column = parse_axis_column(name);
+    return column && column->axis == axis;
+  };
+  const auto first = line.find(',');
+  const auto second = first == std::string_view::npos ? first : line.find(',', first + 1);
+  return second != std::string_view::npos && unit_named(0, line.substr(0, first)) &&
+         unit_named(1, line.substr(first + 1, second - first - 1)) &&
+         unit_named(2, line.substr(second + 1));
+}
+
+}  // namespace
+
+SamplesReader::SamplesReader(const std::filesystem::path& path) : path_(path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_NOCTTY | O_CLOEXEC);
+  if (fd < 0) {
+    const int error = errno;
+    if (error == ENOENT || error == ENOTDIR) {
+      exists_ = false;
+      return;
+    }
+    not_a_file_ = error == ELOOP;
+    error_ = "cannot read " + path.string() + ": " + std::strerror(error);
+    return;
+  }
+  struct stat info {};
+  if (::fstat(fd, &info) != 0) {
+    error_ = "cannot read " + path.string() + ": " + std::strerror(errno);
+    ::close(fd);
+    return;
+  }
+  if (!S_ISREG(info.st_mode)) {
+    not_a_file_ = true;
+    error_ = "cannot read " + path.string() + ": not a regular file";
+    ::close(fd);
+    return;
+  }
+  fd_ = fd;
+  block_.resize(kBlockBytes);
+}
+
+SamplesReader::~SamplesReader() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+bool SamplesReader::fill() {
+  if (at_eof_ || error_) return false;
+  if (begin_ > 0) {  // what is left of the block to its front, the space behind it free
+    std::memmove(block_.data(), block_.data() + begin_, end_ - begin_);
+    end_ -= begin_;
+    begin_ = 0;
+  }
+  if (end_ == block_.size()) return false;  // a line longer than the block: the caller skips it
+  for (;;) {
+    const ssize_t got = ::read(fd_, block_.data() + end_, block_.size() - end_);
+    if (got < 0 && errno == EINTR) continue;
+    if (got < 0) {
+      error_ = "cannot read " + path_.string() + ": " + std::strerror(errno);
+      return false;
+    }
+    if (got == 0) {
+      at_eof_ = true;
+      return false;
+    }
+    end_ += static_cast<std::size_t>(got);
+    return true;
+  }
+}
+
+SamplesReader::Line SamplesReader::next(Eigen::Vector3d& sample) {
+  if (fd_ < 0) return error_ ? Line::error : Line::end;
+  std::size_t skipped = 0;  // bytes of a line too long for the block, already dropped
+  for (;;) {
+    const char* const begin = block_.data() + begin_;
+    const auto* newline = static_cast<const char*>(std::memchr(begin, '\n', end_ - begin_));
+    if (newline != nullptr) {
+      const std::size_t length = static_cast<std::size_t>(newline - begin);
+      begin_ += length + 1;
+      complete_bytes_ += skipped + length + 1;
+      const bool first = std::exchange(first_line_, false);
+      if (skipped > 0) return Line::bad;
+      if (first && is_samples_header(std::string_view(begin, length))) return Line::header;
+      return parse_line(begin, newline, sample) ? Line::sample : Line::bad;
+    }
+    if (!fill()) {
+      if (error_) return Line::error;
+      if (!at_eof_) {  // the block is full of one line: no sample is that long
+        skipped += end_;
+        begin_ = end_ = 0;
+        continue;
+      }
+      if (skipped > 0 || begin_ < end_) {
+        begin_ = end_;
+        return Line::torn;
+      }
+      return Line::end;
+    }
+  }
+}
+
+bool SamplesReader::rewind() {
+  if (fd_ < 0) return false;
+  if (::lseek(fd_, 0, SEEK_SET) != 0) {
+    error_ = "cannot read " + path_.string() + ": " + std::strerror(errno);
+    return false;
+  }
+  begin_ = end_ = 0;
+  at_eof_ = false;
+  first_line_ = true;
+  complete_bytes_ = 0;
+  return true;
+}
+
+}  // namespace magcal::daemon::storage

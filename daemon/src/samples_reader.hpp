@@ -1,0 +1,65 @@
+// samples.csv read a block at a time: one line judged per call, so reading a file of millions
+// of samples holds one block (64 KiB), whatever its length. read_samples_csv collects its samples
+// with it; GET /sessions/{id}/samples checks an older session's file with it, then streams the
+// same open file through a second pass.
+#pragma once
+
+#include <cstddef>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+namespace magcal::daemon::storage {
+
+class SamplesReader {
+ public:
+  // What the next line of the file is.
+  enum class Line {
+    header,  // the first line naming the columns ("x,y,z" or "x_uT,y_uT,z_uT")
+    sample,  // three finite numbers: `sample` holds them
+    bad,     // a complete line that is neither (the file is damaged)
+    torn,    // bytes after the last newline (the last write was cut off); the end follows
+    end,     // nothing more
+    error,   // read() failed: error() says why
+  };
+
+  // Opens `path` as read_state_file does: O_NONBLOCK, so a FIFO planted there cannot block the
+  // open, and only a regular file is read. is_open() false: exists(), not_a_file(), error().
+  explicit SamplesReader(const std::filesystem::path& path);
+  ~SamplesReader();
+  SamplesReader(const SamplesReader&) = delete;
+  SamplesReader& operator=(const SamplesReader&) = delete;
+
+  bool is_open() const { return fd_ >= 0; }
+  bool exists() const { return exists_; }          // false: there is no such file (no error)
+  bool not_a_file() const { return not_a_file_; }  // with error(): a directory, FIFO, device
+  const std::optional<std::string>& error() const { return error_; }  // "cannot read PATH: why"
+
+  Line next(Eigen::Vector3d& sample);
+  // Bytes of the file up to the end of the last complete line next() returned.
+  std::size_t complete_bytes() const { return complete_bytes_; }
+  // Back to the first line of the same open file, for a second pass: a file renamed over the
+  // path since is not read, a file cut or rewritten in place is.
+  bool rewind();
+
+ private:
+  // Reads more of the file behind what is held; false at the end or on an error.
+  bool fill();
+
+  std::filesystem::path path_;
+  int fd_ = -1;
+  bool exists_ = true;
+  bool not_a_file_ = false;
+  std::optional<std::string> error_;
+  std::vector<char> block_;  // [begin_, end_) read and not yet judged
+  std::size_t begin_ = 0;
+  std::size_t end_ = 0;
+  bool at_eof_ = false;
+  bool first_line_ = true;
+  std::size_t complete_bytes_ = 0;
+};
+
+}  // namespace magcal::daemon::storage
