@@ -546,8 +546,8 @@ Reply DaemonService::session_samples(const std::string& id) {
         case storage::SamplesReader::Line::torn:
         case storage::SamplesReader::Line::end:
         case storage::SamplesReader::Line::error:
-          log::warning("GET /sessions/" + id + "/samples cut short, " + std::to_string(left) +
-                       " samples before its end: " +
+          log::warning("GET /sessions/" + id + "/samples cut short with " + std::to_string(left) +
+                       " of its samples unsent: " +
                        file->error().value_or("its samples.csv changed while it was sent"));
           return false;
       }

@@ -31,6 +31,7 @@
 #include "magcal/protocol/command.hpp"
 #include "options.hpp"
 #include "sample_chunks.hpp"
+#include "samples_reader.hpp"
 #include "session.hpp"
 #include "session_store.hpp"
 #include "state_dir.hpp"
@@ -314,6 +315,55 @@ TEST(Storage, TornLastLineIsDroppedAndCounted) {
   const auto damaged = storage::read_samples_csv(file);
   EXPECT_EQ(damaged.samples.size(), 2u);
   EXPECT_EQ(damaged.bad_lines, 2u);
+}
+
+// The reader holds one 64 KiB block: lines that straddle blocks are whole, a line longer than
+// a block is one malformed line (or the torn end), and a second pass reads the same lines.
+TEST(Storage, SamplesReaderJudgesLinesAcrossBlocksAndRereadsTheFile) {
+  const TempDir dir("magcald-unit");
+  const fs::path file = dir.path() / "samples.csv";
+  std::string text = "x_uT,y_uT,z_uT\n";
+  std::vector<Eigen::Vector3d> samples;
+  for (int i = 0; i < 20000; ++i) {  // ~0.9 MB: many block boundaries inside lines
+    samples.push_back({i / 7.0, -i / 3.0, i * 1e-9});
+    storage::append_sample_line(text, samples.back());
+  }
+  text += std::string(200'000, '1') + "\n";       // longer than a block
+  text += "1,2,3\n" + std::string(150'000, '2');  // a torn end longer than a block
+  write_text(file, text);
+  using Line = storage::SamplesReader::Line;
+  storage::SamplesReader reader(file);
+  ASSERT_TRUE(reader.is_open());
+  for (int pass = 0; pass < 2; ++pass) {
+    SCOPED_TRACE(pass);
+    Eigen::Vector3d sample;
+    ASSERT_EQ(reader.next(sample), Line::header);
+    for (const auto& expected : samples) {
+      ASSERT_EQ(reader.next(sample), Line::sample);
+      ASSERT_EQ(sample, expected);
+    }
+    EXPECT_EQ(reader.next(sample), Line::bad);
+    EXPECT_EQ(reader.next(sample), Line::sample);
+    EXPECT_EQ(sample, Eigen::Vector3d(1, 2, 3));
+    EXPECT_EQ(reader.complete_bytes(), text.size() - 150'000);
+    EXPECT_EQ(reader.next(sample), Line::torn);
+    EXPECT_EQ(reader.next(sample), Line::end);
+    ASSERT_TRUE(reader.rewind());
+  }
+  const auto loaded = storage::read_samples_csv(file);
+  EXPECT_EQ(loaded.samples.size(), samples.size() + 1);
+  EXPECT_EQ(loaded.bad_lines, 1u);
+  EXPECT_EQ(loaded.torn_lines, 1u);
+  EXPECT_EQ(loaded.complete_bytes, text.size() - 150'000);
+
+  storage::SamplesReader missing(dir.path() / "none.csv");
+  EXPECT_FALSE(missing.is_open());
+  EXPECT_FALSE(missing.exists());
+  EXPECT_FALSE(missing.error());
+  storage::SamplesReader directory(dir.path());
+  EXPECT_FALSE(directory.is_open());
+  EXPECT_TRUE(directory.not_a_file());
+  EXPECT_EQ(directory.error(), "cannot read " + dir.path().string() + ": not a regular file");
 }
 
 TEST(Storage, AtomicWriteReplacesAndLeavesNoTemp) {
