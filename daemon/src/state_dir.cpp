@@ -49,6 +49,18 @@ bool tells_default_chip(const json& saved) {
   return saved.contains("result_acceptance");
 }
 
+// A fit stored by a magcald that wrote "configured" for its default chip too (or, earlier, no
+// chip source) says that of its chip; its session reads "unrecorded" (recorded_chip_source), and
+// so does the result served from memory, with its exports' "# chip:" line. Only that word is
+// re-derived; the file keeps what was written.
+void adopt_unrecorded_chip_source(const Session& s, json& result) {
+  if (s.chip_source != ChipSource::unrecorded || !result.is_object() || !result.contains("chip"))
+    return;
+  const auto found = result.find("chip_source");
+  if (found == result.end() || *found == to_string(ChipSource::configured))
+    result["chip_source"] = to_string(ChipSource::unrecorded);
+}
+
 // Session ids are "YYYYMMDD-HHMMSS-N" (UTC start time, then a counter that only grows). The
 // counter only keeps ids unique; sessions are ordered by their recorded start time.
 // A number at or above this is not taken for the counter (a planted or hand-made directory
@@ -278,6 +290,7 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
 
   if (auto fit = load_sequenced_document(directory, kFitDocument, into)) {
     s.result = std::move(fit->document);
+    adopt_unrecorded_chip_source(s, *s.result);
     s.result_seq = *fit->result_seq;
     s.fitted_at = std::move(fit->made_at);
   }
@@ -362,11 +375,12 @@ void StateDir::load_latest_result(Loaded& into) const {
       const auto result_seq = stored["result_seq"].get<std::uint64_t>();
       // Its number stays taken either way: a collector must never see it again.
       into.result_seq = std::max(into.result_seq, result_seq);
-      const bool loaded = std::any_of(into.sessions.begin(), into.sessions.end(),
+      const auto entry = std::find_if(into.sessions.begin(), into.sessions.end(),
                                       [&](const auto& e) { return e.session.id == session_id; });
-      if (loaded) {
+      if (entry != into.sessions.end()) {
         into.latest = LatestResult{session_id, string_field(stored, "fitted_at"),
                                    string_field(stored, "verdict"), result_seq, stored["result"]};
+        adopt_unrecorded_chip_source(entry->session, into.latest->result);
       } else {
         // Removing a session's directory is how an operator deletes it: its calibration must
         // not outlive it as /result.

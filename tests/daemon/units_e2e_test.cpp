@@ -548,6 +548,18 @@ std::string sphere_rows_ut(int count) {
   return text;
 }
 
+// session.json's members after its id as the writer before the three-way chip source wrote
+// them, for a stopped session of 600 samples in µT of an hmc5883l.
+std::string old_session_keys() {
+  return R"("label": null, "state": "stopped", "started_at": "2026-12-01T12:00:00Z",
+         "stopped_at": "2026-12-01T12:01:00Z", "samples": 600, "rate_hz": 10.0,
+         "stop_reason": "requested", "coverage": {"fraction": 0.0, "regions_total": 100,
+         "regions_hit": 0, "hit": ")" +
+         std::string(100, '0') + R"("}, "has_result": false, "max_samples": 5000000,
+         "duration_s": null, "auto_stop_coverage": null, "bridge": null, "chip": "hmc5883l",
+         "units": "uT")";
+}
+
 }  // namespace
 
 // Before "default" existed magcald wrote "configured" for its default chip too, and before that
@@ -557,14 +569,7 @@ std::string sphere_rows_ut(int count) {
 // result_acceptance, a later key) keeps its exact value; "device" and "default" were always
 // exact. The first case is session.json as the writer before the three-way value wrote it.
 TEST(DaemonUnits, AnOldSessionsConfiguredChipReadsAsMaybeTheDefault) {
-  const std::string old_keys =
-      R"("label": null, "state": "stopped", "started_at": "2026-12-01T12:00:00Z",
-         "stopped_at": "2026-12-01T12:01:00Z", "samples": 600, "rate_hz": 10.0,
-         "stop_reason": "requested", "coverage": {"fraction": 0.0, "regions_total": 100,
-         "regions_hit": 0, "hit": ")" +
-      std::string(100, '0') + R"("}, "has_result": false, "max_samples": 5000000,
-         "duration_s": null, "auto_stop_coverage": null, "bridge": null, "chip": "hmc5883l",
-         "units": "uT")";
+  const std::string old_keys = old_session_keys();
   const struct {
     std::string saved;  // session.json's members after id and the old writer's keys
     const char* shown;  // /sessions/<id>'s chip_source, after loading it
@@ -646,6 +651,77 @@ TEST(DaemonUnits, AnOldSessionsConfiguredChipReadsAsMaybeTheDefault) {
           << told.out;
     } else if (std::string(c.shown) != "default") {
       EXPECT_EQ(offline.err, "");
+    }
+  }
+}
+
+// A fit stored by that older writer says "configured" in its result.json (and in
+// latest_result.json) even for the default chip. Its session reads "unrecorded", and so do the
+// result served and the px4 and ardupilot exports' chip line; every other byte of the exports is
+// what this magcald serves for a fit it stored itself. A writer that told the default apart
+// keeps its "configured".
+TEST(DaemonUnits, AnOldWritersStoredFitIsServedWithItsSessionsChipSource) {
+  const struct {
+    std::string saved;       // session.json's members after the old writer's keys
+    const char* configured;  // its chip source as this magcald reads it
+  } cases[] = {{R"(, "chip_source": "configured", "format_version": 1)", "unrecorded"},
+               {R"(, "chip_source": "configured", "format_version": 2)", "configured"}};
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.saved);
+    TempDir state("magcal-units-old-fit");
+    const std::string id = "20261201-120000-1";
+    const auto dir = state.path() / "sessions" / id;
+    std::filesystem::create_directories(dir);
+    const std::string session_json =
+        R"({"id": ")" + id + R"(", )" + old_session_keys() + c.saved + "}\n";
+    write_text(dir / "session.json", session_json);
+    write_text(dir / "samples.csv", "x_uT,y_uT,z_uT\n" + sphere_rows_ut(600));
+    PtyPair pty;  // a device that sends nothing
+    DaemonConfig config;
+    config.args = {"--device", pty.slave_path()};
+    config.state_dir = state.path();
+    const std::vector<std::string> routes = {
+        "/result", "/result?format=px4", "/result?format=ardupilot",
+        "/sessions/" + id + "/result?format=px4", "/sessions/" + id + "/result?format=ardupilot"};
+    std::map<std::string, std::string> own;  // each route's reply for a fit this magcald stored
+    {
+      auto daemon = std::make_unique<DaemonProcess>(config);
+      start_healthy(*daemon);
+      const auto fitted = daemon->post("/fit");
+      ASSERT_EQ(fitted.status, 200) << fitted.body;
+      ASSERT_EQ(fitted.json()["chip_source"], c.configured);
+      for (const auto& route : routes) {
+        const auto reply = daemon->get(route);
+        ASSERT_EQ(reply.status, 200) << route << ": " << reply.body;
+        own[route] = reply.body;
+      }
+      daemon->send_signal(SIGTERM);
+      ASSERT_TRUE(daemon->wait_exit(10s));
+    }
+    // The files as the older writer left them: its session.json, "configured" in its results.
+    write_text(dir / "session.json", session_json);
+    for (const auto& file : {dir / "result.json", state.path() / "latest_result.json"}) {
+      json stored = json::parse(read_text(file));
+      ASSERT_TRUE(stored["result"].is_object()) << file;
+      stored["result"]["chip_source"] = "configured";
+      write_text(file, stored.dump(2) + "\n");
+    }
+    auto daemon = std::make_unique<DaemonProcess>(config);
+    start_healthy(*daemon);
+    EXPECT_EQ(daemon->get("/sessions/" + id).json()["chip_source"], c.configured);
+    for (const auto& route : routes) {
+      SCOPED_TRACE(route);
+      const auto reply = daemon->get(route);
+      ASSERT_EQ(reply.status, 200) << reply.body;
+      EXPECT_EQ(reply.body, own[route]);
+    }
+    EXPECT_EQ(daemon->get("/sessions/" + id + "/result").json()["chip_source"], c.configured);
+    EXPECT_EQ(daemon->get("/results").json()["results"][0]["result"]["chip_source"], c.configured);
+    if (std::string(c.configured) == "unrecorded") {
+      EXPECT_NE(own["/result?format=px4"].find("\n# chip: hmc5883l (configured or default: not "
+                                               "recorded; the frame may be wrong)\n"),
+                std::string::npos)
+          << own["/result?format=px4"];
     }
   }
 }
