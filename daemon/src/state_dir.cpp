@@ -308,7 +308,11 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
 void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) const {
   Session& s = entry.session;
   const fs::path samples_file = session_file(s.id, kSamplesFile).full();
-  storage::LoadedSamples loaded = storage::read_samples_csv(samples_file);
+  // Read straight into the session's chunks: a vector beside them doubled the peak at start-up.
+  s.samples.clear();
+  storage::LoadedSamples loaded = storage::read_samples_csv(
+      samples_file, [&](const Eigen::Vector3d& sample) { s.samples.push_back(sample); });
+  if (loaded.error) s.samples.clear();
   if (loaded.error && loaded.not_a_file) {
     // Not a regular file: set it aside like any damaged file.
     log::warning("state dir: " + *loaded.error + "; set aside as " + set_aside(samples_file, into));
@@ -333,15 +337,15 @@ void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) con
     // Keep what parses; the damaged original is set aside for a person to look at.
     const std::string moved = set_aside(samples_file, into);
     std::string rewritten = storage::samples_header(s.units);
-    for (const auto& sample : loaded.samples) storage::append_sample_line(rewritten, sample);
+    for (std::size_t i = 0; i < s.samples.size(); ++i)
+      storage::append_sample_line(rewritten, s.samples[i]);
     if (auto write_error = storage::write_file_atomic(session_file(s.id, kSamplesFile), rewritten))
       into.errors.push_back(*write_error);
     log::warning("state dir: " + samples_file.string() + " had " +
                  std::to_string(loaded.bad_lines) + " malformed lines; original set aside as " +
                  moved);
   }
-  s.sample_count = loaded.samples.size();
-  s.samples.assign(loaded.samples);
+  s.sample_count = s.samples.size();
   if (s.collecting) {
     // It was collecting when the daemon died: what reached the disk is the session.
     s.collecting = false;

@@ -344,6 +344,18 @@ void SampleLog::close() {
 
 LoadedSamples read_samples_csv(const fs::path& path) {
   LoadedSamples loaded;
+  const LoadedSamples counts = read_samples_csv(
+      path, [&](const Eigen::Vector3d& sample) { loaded.samples.push_back(sample); });
+  if (counts.error) return counts;
+  std::vector<Eigen::Vector3d> samples = std::move(loaded.samples);
+  loaded = counts;
+  loaded.samples = std::move(samples);
+  return loaded;
+}
+
+LoadedSamples read_samples_csv(const fs::path& path,
+                               const std::function<void(const Eigen::Vector3d&)>& on_sample) {
+  LoadedSamples loaded;
   // A block at a time: the samples are held, never the file's text beside them as well.
   SamplesReader reader(path);
   if (!reader.is_open()) {
@@ -358,7 +370,8 @@ LoadedSamples read_samples_csv(const fs::path& path) {
       case SamplesReader::Line::header:
         break;
       case SamplesReader::Line::sample:
-        loaded.samples.push_back(sample);
+        on_sample(sample);
+        ++loaded.sample_count;
         break;
       case SamplesReader::Line::bad:
         ++loaded.bad_lines;

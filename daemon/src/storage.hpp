@@ -79,7 +79,8 @@ class SampleLog {
 };
 
 struct LoadedSamples {
-  std::vector<Eigen::Vector3d> samples;
+  std::vector<Eigen::Vector3d> samples;  // empty when they were handed to a sink instead
+  std::size_t sample_count = 0;          // the samples read (0 with `error`)
   std::size_t torn_lines = 0;  // an unterminated last line (the process died mid-write): dropped
   std::size_t bad_lines = 0;   // malformed complete lines: dropped (the file is damaged)
   std::size_t complete_bytes = 0;    // length of the file up to its last newline
@@ -89,6 +90,10 @@ struct LoadedSamples {
 };
 
 LoadedSamples read_samples_csv(const std::filesystem::path& path);
+// The same, each sample handed to `on_sample` as it is read rather than kept, so a caller that
+// keeps them elsewhere (SampleChunks) never holds them twice. With `error`, drop what it got.
+LoadedSamples read_samples_csv(const std::filesystem::path& path,
+                               const std::function<void(const Eigen::Vector3d&)>& on_sample);
 
 // Cuts `path` to `size` bytes (an unterminated last line off, so no restart counts it again).
 std::optional<std::string> truncate_file(const StatePath& path, std::size_t size);
