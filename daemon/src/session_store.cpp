@@ -494,33 +494,10 @@ std::optional<SessionStore::SamplesFile> SessionStore::session_samples_file(cons
     path = state_dir_.session_file(s->id, StateDir::kSamplesFile).full();
     recorded = s->sample_count;
   }
-  // Counted as read_samples_csv would load it, so the check refuses what session_samples does.
+  // Counted as read_samples_csv loads it, so the check refuses what session_samples refuses.
   auto reader = std::make_shared<storage::SamplesReader>(path);
-  storage::LoadedSamples counted;  // its counts only; the samples are not kept
-  counted.exists = reader->exists();
-  counted.error = reader->error();
-  std::size_t samples = 0;
-  Eigen::Vector3d sample;
-  for (bool more = reader->is_open(); more;) {
-    switch (reader->next(sample)) {
-      case storage::SamplesReader::Line::sample:
-        ++samples;
-        break;
-      case storage::SamplesReader::Line::bad:
-        ++counted.bad_lines;
-        break;
-      case storage::SamplesReader::Line::error:
-        counted.error = reader->error();
-        more = false;
-        break;
-      case storage::SamplesReader::Line::end:
-        more = false;
-        break;
-      case storage::SamplesReader::Line::header:
-      case storage::SamplesReader::Line::torn:
-        break;
-    }
-  }
+  storage::LoadedSamples counted = storage::read_samples(*reader, [](const Eigen::Vector3d&) {});
+  const std::size_t samples = counted.sample_count;
   if (!counted.error && reader->is_open() && !reader->rewind()) counted.error = reader->error();
   if (auto why = samples_unavailable(path, counted, samples, recorded)) {
     if (error != nullptr) *error = *why;

@@ -355,9 +355,14 @@ LoadedSamples read_samples_csv(const fs::path& path) {
 
 LoadedSamples read_samples_csv(const fs::path& path,
                                const std::function<void(const Eigen::Vector3d&)>& on_sample) {
-  LoadedSamples loaded;
   // A block at a time: the samples are held, never the file's text beside them as well.
   SamplesReader reader(path);
+  return read_samples(reader, on_sample);
+}
+
+LoadedSamples read_samples(SamplesReader& reader,
+                           const std::function<void(const Eigen::Vector3d&)>& on_sample) {
+  LoadedSamples loaded;
   if (!reader.is_open()) {
     loaded.exists = reader.exists();
     loaded.error = reader.error();

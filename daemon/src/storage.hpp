@@ -94,6 +94,10 @@ LoadedSamples read_samples_csv(const std::filesystem::path& path);
 // keeps them elsewhere (SampleChunks) never holds them twice. With `error`, drop what it got.
 LoadedSamples read_samples_csv(const std::filesystem::path& path,
                                const std::function<void(const Eigen::Vector3d&)>& on_sample);
+class SamplesReader;
+// The same through `reader` from where it is, which stays open (a second pass can rewind it).
+LoadedSamples read_samples(SamplesReader& reader,
+                           const std::function<void(const Eigen::Vector3d&)>& on_sample);
 
 // Cuts `path` to `size` bytes (an unterminated last line off, so no restart counts it again).
 std::optional<std::string> truncate_file(const StatePath& path, std::size_t size);
