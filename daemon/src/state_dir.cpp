@@ -49,6 +49,18 @@ bool tells_default_chip(const json& saved) {
   return saved.contains("result_acceptance");
 }
 
+// A fit stored by a magcald that wrote "configured" for its default chip too (or, earlier, no
+// chip source) says that of its chip; its session reads "unrecorded" (recorded_chip_source), and
+// so does the result served from memory, with its exports' "# chip:" line. Only that word is
+// re-derived; the file keeps what was written.
+void adopt_unrecorded_chip_source(const Session& s, json& result) {
+  if (s.chip_source != ChipSource::unrecorded || !result.is_object() || !result.contains("chip"))
+    return;
+  const auto found = result.find("chip_source");
+  if (found == result.end() || *found == to_string(ChipSource::configured))
+    result["chip_source"] = to_string(ChipSource::unrecorded);
+}
+
 // Session ids are "YYYYMMDD-HHMMSS-N" (UTC start time, then a counter that only grows). The
 // counter only keeps ids unique; sessions are ordered by their recorded start time.
 // A number at or above this is not taken for the counter (a planted or hand-made directory
@@ -278,6 +290,7 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
 
   if (auto fit = load_sequenced_document(directory, kFitDocument, into)) {
     s.result = std::move(fit->document);
+    adopt_unrecorded_chip_source(s, *s.result);
     s.result_seq = *fit->result_seq;
     s.fitted_at = std::move(fit->made_at);
   }
@@ -295,7 +308,11 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
 void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) const {
   Session& s = entry.session;
   const fs::path samples_file = session_file(s.id, kSamplesFile).full();
-  storage::LoadedSamples loaded = storage::read_samples_csv(samples_file);
+  // Read straight into the session's chunks: a vector beside them doubled the peak at start-up.
+  s.samples.clear();
+  storage::LoadedSamples loaded = storage::read_samples_csv(
+      samples_file, [&](const Eigen::Vector3d& sample) { s.samples.push_back(sample); });
+  if (loaded.error) s.samples.clear();
   if (loaded.error && loaded.not_a_file) {
     // Not a regular file: set it aside like any damaged file.
     log::warning("state dir: " + *loaded.error + "; set aside as " + set_aside(samples_file, into));
@@ -320,15 +337,15 @@ void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) con
     // Keep what parses; the damaged original is set aside for a person to look at.
     const std::string moved = set_aside(samples_file, into);
     std::string rewritten = storage::samples_header(s.units);
-    for (const auto& sample : loaded.samples) storage::append_sample_line(rewritten, sample);
+    for (std::size_t i = 0; i < s.samples.size(); ++i)
+      storage::append_sample_line(rewritten, s.samples[i]);
     if (auto write_error = storage::write_file_atomic(session_file(s.id, kSamplesFile), rewritten))
       into.errors.push_back(*write_error);
     log::warning("state dir: " + samples_file.string() + " had " +
                  std::to_string(loaded.bad_lines) + " malformed lines; original set aside as " +
                  moved);
   }
-  s.sample_count = loaded.samples.size();
-  s.samples.assign(loaded.samples);
+  s.sample_count = s.samples.size();
   if (s.collecting) {
     // It was collecting when the daemon died: what reached the disk is the session.
     s.collecting = false;
@@ -362,11 +379,12 @@ void StateDir::load_latest_result(Loaded& into) const {
       const auto result_seq = stored["result_seq"].get<std::uint64_t>();
       // Its number stays taken either way: a collector must never see it again.
       into.result_seq = std::max(into.result_seq, result_seq);
-      const bool loaded = std::any_of(into.sessions.begin(), into.sessions.end(),
+      const auto entry = std::find_if(into.sessions.begin(), into.sessions.end(),
                                       [&](const auto& e) { return e.session.id == session_id; });
-      if (loaded) {
+      if (entry != into.sessions.end()) {
         into.latest = LatestResult{session_id, string_field(stored, "fitted_at"),
                                    string_field(stored, "verdict"), result_seq, stored["result"]};
+        adopt_unrecorded_chip_source(entry->session, into.latest->result);
       } else {
         // Removing a session's directory is how an operator deletes it: its calibration must
         // not outlive it as /result.
