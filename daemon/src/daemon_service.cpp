@@ -128,6 +128,8 @@ Reply DaemonService::start_session(const json& body) {
                      "session " + (current.is_object() ? current["id"].get<std::string>() : "?") +
                          " is collecting; POST /stop first");
   }
+  // A self-test run before the start tested this unit: the session takes it.
+  if (device_routes_) device_routes_->session_started(*session);
   return json_reply(201, std::move(*session));
 }
 

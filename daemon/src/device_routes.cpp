@@ -1,9 +1,12 @@
 #include "device_routes.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include "api_errors.hpp"
+#include "device_identity.hpp"
 #include "log.hpp"
+#include "storage.hpp"
 #include "utc_time.hpp"
 
 namespace magcal::daemon {
@@ -65,8 +68,93 @@ json supported_json(protocol::Chip chip) {
 
 }  // namespace
 
-DeviceRoutes::DeviceRoutes(DeviceReader& device, SessionStore& store)
-    : device_(device), store_(store) {}
+DeviceRoutes::DeviceRoutes(DeviceReader& device, SessionStore& store,
+                           std::filesystem::path state_dir)
+    : device_(device), store_(store), state_dir_(std::move(state_dir)) {
+  // At start, so a damaged file is set aside and logged now, not at some later request.
+  std::lock_guard lock(mutex_);
+  read_file_locked(pending_, state_dir_.root() / kPendingSelfTestFile);
+  if (const std::string latest = session_id(); !latest.empty()) session_tests_locked(latest);
+}
+
+void DeviceRoutes::read_file_locked(SelfTests& tests, const std::filesystem::path& file) {
+  if (tests.file_read) return;
+  const storage::StateFileText read = storage::read_state_file(file);
+  if (read.error) {
+    log::warning("state dir: " + *read.error + "; self-tests are kept in memory and " +
+                 file.filename().string() + " is not written until it can be read");
+    return;
+  }
+  tests.file_read = true;
+  if (!read.text && !read.not_a_file) return;  // absent: nothing kept yet
+  const json stored = read.text ? json::parse(*read.text, nullptr, false) : json();
+  const auto list = stored.is_object() ? stored.find("self_tests") : stored.end();
+  const bool valid =
+      stored.is_object() && list != stored.end() && list->is_array() &&
+      std::all_of(list->begin(), list->end(), [](const json& test) { return test.is_object(); });
+  if (!valid) {
+    // As the state dir does at load: never written over, kept for a person to look at.
+    const auto moved = storage::set_aside(file);
+    log::warning("state dir: " + file.string() + " is damaged; set aside as " +
+                 (moved ? moved->string() : std::string("(rename failed)")) +
+                 ", its self-tests are not loaded");
+    return;
+  }
+  json merged = *list;
+  for (json& test : tests.list) merged.push_back(std::move(test));
+  tests.list = std::move(merged);
+}
+
+DeviceRoutes::SelfTests& DeviceRoutes::session_tests_locked(const std::string& session_id) {
+  SelfTests& tests = self_tests_[session_id];
+  read_file_locked(tests, state_dir_.session_file(session_id, StateDir::kSelfTestFile).full());
+  return tests;
+}
+
+bool DeviceRoutes::store_session_tests_locked(const std::string& session_id) {
+  SelfTests& tests = session_tests_locked(session_id);
+  if (!tests.file_read) return false;
+  // Beside the session's samples and result: a rig records the health check with the
+  // calibration.
+  return store_.store_document(session_id, StateDir::kSelfTestFile, {{"self_tests", tests.list}});
+}
+
+void DeviceRoutes::write_pending_locked() {
+  read_file_locked(pending_, state_dir_.root() / kPendingSelfTestFile);
+  if (!pending_.file_read) return;
+  if (auto error = storage::write_file_atomic({state_dir_.root(), kPendingSelfTestFile},
+                                              json{{"self_tests", pending_.list}}.dump(2) + "\n"))
+    log::warning("storage: the pending self-tests are kept in memory only: " + *error);
+}
+
+void DeviceRoutes::session_started(const json& session) {
+  if (!session.is_object() || !session.contains("id") || !session["id"].is_string()) return;
+  const std::string id = session["id"].get<std::string>();
+  const json bridge = session.value("bridge", json());
+  std::lock_guard lock(mutex_);
+  json rest = json::array();
+  std::size_t taken = 0;
+  SelfTests& tests = session_tests_locked(id);
+  for (json& test : pending_.list) {
+    // A test of another bridge waits for a session of that one.
+    if (test.value("bridge", json()) != bridge) {
+      rest.push_back(std::move(test));
+      continue;
+    }
+    test["session_id"] = id;
+    tests.list.push_back(std::move(test));
+    ++taken;
+  }
+  pending_.list = std::move(rest);
+  if (taken == 0) return;
+  log::info("self-test: session " + id + " takes " + std::to_string(taken) + " pending self-test" +
+            (taken == 1 ? "" : "s"));
+  // On disk with the session (its session.json first) before it leaves the pending file, so a
+  // crash between the two writes keeps it twice rather than not at all.
+  store_session_tests_locked(id);
+  store_.sync();
+  write_pending_locked();
+}
 
 std::optional<std::string> DeviceRoutes::commands_unavailable_reason() const {
   const protocol::Format format =
@@ -171,8 +259,9 @@ Reply DeviceRoutes::device() {
   out["gain_changes"] = std::move(changes);
   {
     std::lock_guard lock(mutex_);
-    const auto found = self_tests_.find(session_id());
-    out["self_tests"] = found == self_tests_.end() ? json::array() : found->second;
+    const std::string session = session_id();
+    out["self_tests"] = session.empty() ? json::array() : session_tests_locked(session).list;
+    out["pending_self_tests"] = pending_.list;
   }
   return json_reply(200, std::move(out));
 }
@@ -181,13 +270,24 @@ Reply DeviceRoutes::configure(const json& body) {
   if (!body.is_object())
     return api_error(400, ApiError::bad_request,
                      R"(the body must be a JSON object, e.g. {"rate_hz": 160})");
+  // Each value as the command's one argument byte: a whole number (160.0 and 1e2 are), in
+  // 0..255. Whether the chip has it is asked of protocol's tables after identify.
+  std::map<std::string, std::uint8_t> values;
   for (const auto& [key, value] : body.items()) {
     if (key != "rate_hz" && key != "range")
       return api_error(400, ApiError::bad_request, "unknown field '" + key + "'");
-    if (!value.is_number_unsigned() || value.get<std::uint64_t>() > 255)
-      return api_error(400, ApiError::bad_request, key + " must be a whole number");
+    if (!value.is_number())
+      return api_error(400, ApiError::bad_request, key + " must be a number, not " + value.dump());
+    const double number = value.get<double>();
+    if (number != std::floor(number))
+      return api_error(400, ApiError::bad_request,
+                       key + " must be a whole number, not " + value.dump());
+    if (number < 0 || number > 255)
+      return api_error(400, ApiError::bad_request,
+                       key + " " + value.dump() + " is out of range 0..255 (one byte)");
+    values[key] = static_cast<std::uint8_t>(number);
   }
-  if (body.empty()) return api_error(400, ApiError::bad_request, "give rate_hz, range or both");
+  if (values.empty()) return api_error(400, ApiError::bad_request, "give rate_hz, range or both");
   if (auto error = commands_unavailable()) return *error;
   // A session's samples must come from one configuration: change it between sessions.
   if (store_.state() == "collecting")
@@ -198,22 +298,21 @@ Reply DeviceRoutes::configure(const json& body) {
   if (!id || !id->chip) return api_error(503, ApiError::no_sensor, "no sensor answers the bridge");
   const std::uint8_t chip = protocol::chip_id(*id->chip);
   const std::string chip_name = protocol::to_string(*id->chip);
-  if (body.contains("rate_hz") && !magcal_rate_supported(chip, body["rate_hz"].get<unsigned>()))
+  const auto rate = values.find("rate_hz");
+  const auto range = values.find("range");
+  if (rate != values.end() && !magcal_rate_supported(chip, rate->second))
     return api_error(400, ApiError::unsupported_value,
-                     "the " + chip_name + " has no rate of " + body["rate_hz"].dump() + " Hz (" +
-                         protocol::supported_rates_text(*id->chip) + ")");
-  if (body.contains("range") && !magcal_gain_supported(chip, body["range"].get<unsigned>()))
+                     "the " + chip_name + " has no rate of " + std::to_string(rate->second) +
+                         " Hz (" + protocol::supported_rates_text(*id->chip) + ")");
+  if (range != values.end() && !magcal_gain_supported(chip, range->second))
     return api_error(400, ApiError::unsupported_value,
-                     "the " + chip_name + " has no range code " + body["range"].dump() + " (" +
-                         protocol::supported_gain_codes_text(*id->chip) + ")");
-  if (body.contains("rate_hz")) {
-    if (auto error =
-            ask(protocol::Command::set_rate, {body["rate_hz"].get<std::uint8_t>()}, result))
-      return *error;
+                     "the " + chip_name + " has no range code " + std::to_string(range->second) +
+                         " (" + protocol::supported_gain_codes_text(*id->chip) + ")");
+  if (rate != values.end()) {
+    if (auto error = ask(protocol::Command::set_rate, {rate->second}, result)) return *error;
   }
-  if (body.contains("range")) {
-    if (auto error = ask(protocol::Command::set_range, {body["range"].get<std::uint8_t>()}, result))
-      return *error;
+  if (range != values.end()) {
+    if (auto error = ask(protocol::Command::set_range, {range->second}, result)) return *error;
   }
   log::info("device: configured " + body.dump());
   return device();
@@ -230,10 +329,16 @@ Reply DeviceRoutes::self_test() {
   if (!reading)
     return api_error(502, ApiError::bridge_error, "the bridge's self-test answer is malformed");
   const protocol::SelfTestJudgement judgement = protocol::judge_self_test(*reading);
-  const std::string session = session_id();
+  // Filed under the session only while it collects: one run between sessions tests the unit
+  // about to be calibrated, not the one before it.
+  const json status = store_.status_json();
+  const std::string session = status.value("state", std::string()) == "collecting"
+                                  ? status["session"].value("id", std::string())
+                                  : std::string();
   json out = {{"chip", "hmc5883l"},
               {"at", utc_iso8601(std::chrono::system_clock::now())},
               {"session_id", session.empty() ? json(nullptr) : json(session)},
+              {"bridge", device_identity_json(identify_device(device_.status().path, "/", "/"))},
               {"gain_code", reading->gain_code},
               {"positive_bias", axes(reading->positive)},
               {"negative_bias", axes(reading->negative)},
@@ -248,19 +353,15 @@ Reply DeviceRoutes::self_test() {
               {"reasons", judgement.reasons},
               {"round_trip_ms", std::round(result.round_trip_ms * 100) / 100}};
   log::info(std::string("self-test ") + (judgement.pass ? "passed" : "FAILED") +
-            (judgement.reasons.empty() ? "" : ": " + judgement.reasons.front()));
-  if (!session.empty()) {
-    json all;
-    {
-      std::lock_guard lock(mutex_);
-      json& list = self_tests_[session];
-      if (!list.is_array()) list = json::array();
-      list.push_back(out);
-      all = list;
-    }
-    // Beside the session's samples and result: a rig records the health check with the
-    // calibration.
-    store_.store_document(session, StateDir::kSelfTestFile, {{"self_tests", std::move(all)}});
+            (judgement.reasons.empty() ? "" : ": " + judgement.reasons.front()) +
+            (session.empty() ? ", pending for the next session" : ", session " + session));
+  std::lock_guard lock(mutex_);
+  if (session.empty()) {
+    pending_.list.push_back(out);
+    write_pending_locked();
+  } else {
+    session_tests_locked(session).list.push_back(out);
+    store_session_tests_locked(session);
   }
   return json_reply(200, std::move(out));
 }

@@ -276,7 +276,7 @@ int run(const Options& options, const std::vector<std::string>& args) {
   ResultHook hook(options.on_result, options.on_result_timeout, options.state_dir);
   LiveFit live_fit(store, device);  // declared before the service, so it outlives it
   DaemonService service(store, device, token.has_value());
-  DeviceRoutes device_routes(device, store);
+  DeviceRoutes device_routes(device, store, options.state_dir);
   if (sim) device_routes.set_simulator_rate([&sim] { return sim->rate_hz(); });
   service.set_device_routes(&device_routes);
   service.set_acceptance(options.acceptance);
