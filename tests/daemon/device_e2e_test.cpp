@@ -257,6 +257,193 @@ TEST(DeviceApi, ASelfTestWaitsForItsSessionJsonAndIsWrittenAfterIt) {
   EXPECT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 5s));
 }
 
+json read_json(const fs::path& file) {
+  std::ifstream in(file);
+  return json::parse(in, nullptr, false);
+}
+
+// Stops magcald with SIGTERM and starts it again on the same state dir.
+void restart(DaemonProcess& daemon) {
+  daemon.send_signal(SIGTERM);
+  ASSERT_TRUE(daemon.wait_exit(30s)) << "still running 30 s after SIGTERM";
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+}
+
+// A session's selftest.json is read back at start: /device shows it, and nothing written later
+// loses its entries.
+TEST(DeviceApi, SelfTestsOnDiskAreReadBackAfterARestartAndNeverOverwritten) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  const auto started = daemon->post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string first = started.json()["id"];
+  const auto one = daemon->post("/selftest");
+  const auto two = daemon->post("/selftest");
+  ASSERT_EQ(one.status, 200) << one.body;
+  ASSERT_EQ(two.status, 200) << two.body;
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const fs::path file = daemon->state_dir() / "sessions" / first / "selftest.json";
+  ASSERT_TRUE(wait_until([&] { return read_json(file)["self_tests"].size() == 2; }, 10s));
+
+  restart(*daemon);
+  auto device = daemon->get("/device");
+  ASSERT_EQ(device.status, 200) << device.body;
+  EXPECT_EQ(device.json()["self_tests"], json::array({one.json(), two.json()}));
+
+  // Between sessions: pending, the stopped session's file as it was.
+  const auto three = daemon->post("/selftest");
+  ASSERT_EQ(three.status, 200) << three.body;
+  EXPECT_TRUE(three.json()["session_id"].is_null()) << three.body;
+  EXPECT_EQ(read_json(file)["self_tests"], json::array({one.json(), two.json()}));
+  const auto next = daemon->post("/start", "{}");
+  ASSERT_EQ(next.status, 201) << next.body;
+  const std::string second = next.json()["id"];
+  const json taken = read_json(daemon->state_dir() / "sessions" / second / "selftest.json");
+  ASSERT_EQ(taken["self_tests"].size(), 1u) << taken.dump();
+  EXPECT_EQ(taken["self_tests"][0]["at"], three.json()["at"]);
+  EXPECT_EQ(read_json(file)["self_tests"].size(), 2u);
+}
+
+// A selftest.json that does not parse (cut short) is set aside at start with a log line naming
+// it, never written over, and the session's self-tests start anew.
+TEST(DeviceApi, ACutSelftestJsonIsSetAsideAtStartAndNotOverwritten) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  const auto started = daemon->post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  ASSERT_EQ(daemon->post("/selftest").status, 200);
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const fs::path file = daemon->state_dir() / "sessions" / id / "selftest.json";
+  ASSERT_TRUE(wait_until([&] { return read_json(file).is_object(); }, 10s));
+  daemon->send_signal(SIGTERM);
+  ASSERT_TRUE(daemon->wait_exit(30s));
+  const std::string cut = R"({"self_tests": [{"chip": "hmc5883l", "at": "2026-)";
+  std::ofstream(file, std::ios::trunc) << cut;
+
+  daemon->start();
+  ASSERT_TRUE(daemon->wait_healthy(30s)) << daemon->log_text();
+  EXPECT_FALSE(fs::exists(file));
+  std::vector<fs::path> aside;
+  for (const auto& entry : fs::directory_iterator(file.parent_path()))
+    if (entry.path().filename().string().rfind("selftest.json.corrupt-", 0) == 0)
+      aside.push_back(entry.path());
+  ASSERT_EQ(aside.size(), 1u) << daemon->log_text();
+  std::ifstream in(aside[0]);
+  EXPECT_EQ(std::string(std::istreambuf_iterator<char>(in), {}), cut);
+  const std::string logged = file.string() + " is damaged; set aside as " + aside[0].string();
+  EXPECT_NE(daemon->log_text().find(logged), std::string::npos) << daemon->log_text();
+  const auto device = daemon->get("/device");
+  ASSERT_EQ(device.status, 200) << device.body;
+  EXPECT_EQ(device.json()["self_tests"], json::array());
+}
+
+// A self-test run before the first session is the device's pending self-test: shown by
+// /device, kept across a restart, and taken by the next session started on the same bridge.
+TEST(DeviceApi, ASelfTestBeforeAnySessionIsPendingUntilTheNextSessionTakesIt) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  const auto reply = daemon->post("/selftest");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  EXPECT_TRUE(reply.json()["session_id"].is_null());
+  const fs::path pending = daemon->state_dir() / "pending_selftest.json";
+  EXPECT_EQ(read_json(pending)["self_tests"], json::array({reply.json()}));
+  auto device = daemon->get("/device");
+  EXPECT_EQ(device.json()["pending_self_tests"], json::array({reply.json()})) << device.body;
+  EXPECT_EQ(device.json()["self_tests"], json::array());
+
+  restart(*daemon);
+  device = daemon->get("/device");
+  EXPECT_EQ(device.json()["pending_self_tests"], json::array({reply.json()})) << device.body;
+  const auto started = daemon->post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  json expected = reply.json();
+  expected["session_id"] = id;
+  const fs::path file = daemon->state_dir() / "sessions" / id / "selftest.json";
+  EXPECT_EQ(read_json(file)["self_tests"], json::array({expected}));
+  EXPECT_EQ(read_json(pending)["self_tests"], json::array());
+  device = daemon->get("/device");
+  EXPECT_EQ(device.json()["self_tests"], json::array({expected})) << device.body;
+  EXPECT_EQ(device.json()["pending_self_tests"], json::array());
+}
+
+// Unit A's session stopped, the operator tests unit B's sensor, then starts B's session: the
+// test is B's, not A's. One of another bridge (the device changed) waits for that bridge.
+TEST(DeviceApi, ASelfTestBetweenSessionsIsTheNextSessionsNotThePreviousOnes) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  const auto a = daemon->post("/start", R"({"label": "unit A"})");
+  ASSERT_EQ(a.status, 201) << a.body;
+  const auto during = daemon->post("/selftest");
+  ASSERT_EQ(during.status, 200) << during.body;
+  EXPECT_EQ(during.json()["session_id"], a.json()["id"]);
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const auto between = daemon->post("/selftest");
+  ASSERT_EQ(between.status, 200) << between.body;
+  EXPECT_TRUE(between.json()["session_id"].is_null()) << between.body;
+  const fs::path sessions = daemon->state_dir() / "sessions";
+  const std::string a_id = a.json()["id"];
+  EXPECT_EQ(read_json(sessions / a_id / "selftest.json")["self_tests"],
+            json::array({during.json()}));
+
+  const auto b = daemon->post("/start", R"({"label": "unit B"})");
+  ASSERT_EQ(b.status, 201) << b.body;
+  const std::string b_id = b.json()["id"];
+  const json b_tests = read_json(sessions / b_id / "selftest.json")["self_tests"];
+  ASSERT_EQ(b_tests.size(), 1u) << b_tests.dump();
+  EXPECT_EQ(b_tests[0]["at"], between.json()["at"]);
+  EXPECT_EQ(b_tests[0]["session_id"], b_id);
+  EXPECT_EQ(read_json(sessions / a_id / "selftest.json")["self_tests"].size(), 1u);
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+
+  // Another device (a simulator of another spec is another bridge path): its session leaves
+  // the first device's pending test alone.
+  ASSERT_EQ(daemon->post("/selftest").status, 200);
+  daemon->send_signal(SIGTERM);
+  ASSERT_TRUE(daemon->wait_exit(30s));
+  DaemonConfig config;
+  config.args = {"--device", "sim:rate=160"};
+  config.state_dir = daemon->state_dir();
+  DaemonProcess other(config);
+  other.start();
+  ASSERT_TRUE(other.wait_healthy(30s)) << other.log_text();
+  const auto c = other.post("/start", "{}");
+  ASSERT_EQ(c.status, 201) << c.body;
+  EXPECT_FALSE(fs::exists(sessions / c.json()["id"].get<std::string>() / "selftest.json"));
+  EXPECT_EQ(read_json(daemon->state_dir() / "pending_selftest.json")["self_tests"].size(), 1u);
+}
+
+// /device/config's values are the command's argument byte: a whole number in any JSON
+// spelling, and each refusal says what is wrong with it.
+TEST(DeviceApi, DeviceConfigTakesWholeNumbersInAnySpellingAndSaysWhatIsWrong) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  ASSERT_TRUE(wait_until([&] { return bridge_known(*daemon); }, 20s));
+  auto reply = daemon->post("/device/config", R"({"rate_hz": 160.0})");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  EXPECT_EQ(reply.json()["rate_hz"], 160);
+  reply = daemon->post("/device/config", R"({"rate_hz": 7.5e1, "range": 5.0})");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  EXPECT_EQ(reply.json()["rate_hz"], 75);
+  EXPECT_EQ(reply.json()["range"], 5);
+  const auto message = [&](const std::string& body) {
+    const auto refused = daemon->post("/device/config", body);
+    EXPECT_EQ(refused.status, 400) << body << ": " << refused.body;
+    return refused.json()["error"]["message"].get<std::string>();
+  };
+  // Whole, but a rate the chip lacks: said with the chip's rates.
+  EXPECT_EQ(message(R"({"rate_hz": 1e2})"),
+            "the hmc5883l has no rate of 100 Hz (" +
+                magcal::protocol::supported_rates_text(magcal::protocol::Chip::hmc5883l) + ")");
+  EXPECT_EQ(message(R"({"range": 300})"), "range 300 is out of range 0..255 (one byte)");
+  EXPECT_EQ(message(R"({"range": -1})"), "range -1 is out of range 0..255 (one byte)");
+  EXPECT_EQ(message(R"({"range": 9})"),
+            "the hmc5883l has no range code 9 (" +
+                magcal::protocol::supported_gain_codes_text(magcal::protocol::Chip::hmc5883l) +
+                ")");
+  EXPECT_EQ(message(R"({"rate_hz": 7.5})"), "rate_hz must be a whole number, not 7.5");
+  EXPECT_EQ(message(R"({"rate_hz": "fast"})"), R"(rate_hz must be a number, not "fast")");
+  EXPECT_EQ(message(R"({"rate": 75})"), "unknown field 'rate'");
+  EXPECT_EQ(message("{}"), "give rate_hz, range or both");
+}
+
 TEST(DeviceApi, SelfTestFailsWithTheReasonOnAStuckAxis) {
   auto daemon = start_daemon({"--device", "sim:rate=75,stuck=y"});
   const auto reply = daemon->post("/selftest");
