@@ -11,9 +11,10 @@
 //   sessions/<id>/verification.json  its latest verification (POST /verify) against a calibration
 //                                {result_seq, verified_at, verification}; one written before
 //                                verifications had a result_seq is numbered at load (load())
-//   sessions/<id>/selftest.json  its self-tests (POST /selftest) {self_tests: [...]}; not read
-//                                back. Like result.json and verification.json, written only
-//                                once session.json is on disk
+//   sessions/<id>/selftest.json  its self-tests (POST /selftest) {self_tests: [...]}; read back
+//                                by DeviceRoutes, not here. Like result.json and
+//                                verification.json, written only once session.json is on disk
+//   pending_selftest.json        self-tests run while no session collected (DeviceRoutes)
 //   latest_result.json           the newest fit of any session {session_id, ..., result};
 //                                ignored at load when that session is not loaded (removed)
 //   on-result/<result_seq>.json  a run file of the on-result hook (ResultHook; not read here)
