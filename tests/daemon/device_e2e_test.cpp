@@ -411,6 +411,47 @@ TEST(DeviceApi, ASelfTestBetweenSessionsIsTheNextSessionsNotThePreviousOnes) {
   EXPECT_EQ(read_json(daemon->state_dir() / "pending_selftest.json")["self_tests"].size(), 1u);
 }
 
+// A pending_selftest.json magcald cannot read (root's, mode 0600, under a daemon running as
+// nobody) is not written over: new self-tests wait in memory, and once the file can be read
+// they are appended to what it holds.
+TEST(DeviceApi, AnUnreadablePendingSelftestJsonIsNotWrittenOverAndLosesNoEntry) {
+  TempDir dir;
+  fs::permissions(dir.path(), fs::perms(0755));
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  ASSERT_EQ(::chown(state.c_str(), kNobody, kNobody), 0);
+  const fs::path pending = state / "pending_selftest.json";
+  const std::string kept =
+      R"({"self_tests": [{"chip": "hmc5883l", "at": "2026-01-02T03:04:05Z"}]})";
+  std::ofstream(pending) << kept;
+  fs::permissions(pending, fs::perms(0600));
+  DaemonConfig config;
+  config.args = {"--device", "sim:rate=75"};
+  config.state_dir = state;
+  config.command_prefix = kAsNobody;
+  DaemonProcess daemon(config);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+
+  const auto first = daemon.post("/selftest");
+  ASSERT_EQ(first.status, 200) << first.body;
+  EXPECT_TRUE(first.json()["session_id"].is_null());
+  std::ifstream in(pending);
+  EXPECT_EQ(std::string(std::istreambuf_iterator<char>(in), {}), kept);
+  EXPECT_NE(daemon.log_text().find("cannot read " + pending.string()), std::string::npos)
+      << daemon.log_text();
+
+  fs::permissions(pending, fs::perms(0644));
+  const auto second = daemon.post("/selftest");
+  ASSERT_EQ(second.status, 200) << second.body;
+  const json stored = read_json(pending)["self_tests"];
+  ASSERT_EQ(stored.size(), 3u) << stored.dump();
+  EXPECT_EQ(stored[0]["at"], "2026-01-02T03:04:05Z");
+  EXPECT_EQ(stored[1], first.json());
+  EXPECT_EQ(stored[2], second.json());
+  EXPECT_EQ(daemon.get("/device").json()["pending_self_tests"], stored);
+}
+
 // /device/config's values are the command's argument byte: a whole number in any JSON
 // spelling, and each refusal says what is wrong with it.
 TEST(DeviceApi, DeviceConfigTakesWholeNumbersInAnySpellingAndSaysWhatIsWrong) {
