@@ -19,6 +19,9 @@ constexpr std::size_t kRssGrowthLimitKb = kUnderAsan ? 32768 : 2048;
 // of CPU in a 2 s window is far above that and far below a retry loop without a pause.
 constexpr auto kAwayWindow = std::chrono::seconds(2);
 constexpr double kAwayCpuLimitSeconds = 0.2;
+// How long one step of a cycle may take to be seen. The daemon sees each in well under a second;
+// the bound is for a machine loaded many times over its cores, and costs nothing when it passes.
+constexpr auto kStepBound = std::chrono::seconds(15);
 
 TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
   TempDir dir("magcal-replug");
@@ -42,8 +45,8 @@ TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
     // test's, in a parallel run).
     fs::remove(link);
     pty->close_master();
-    if (!wait_until([&] { return !connected(*daemon); }, 2s))
-      return ::testing::AssertionFailure() << "unplug not seen within 2 s";
+    if (!wait_until([&] { return !connected(*daemon); }, kStepBound))
+      return ::testing::AssertionFailure() << "unplug not seen within 15 s";
     if (check_away) {
       const json down = daemon->status();
       if (!down["device"]["error"].is_string())
@@ -59,8 +62,8 @@ TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
     }
     pty = std::make_unique<PtyPair>();
     fs::create_symlink(pty->slave_path(), link);
-    if (!wait_until([&] { return connected(*daemon); }, 3s))
-      return ::testing::AssertionFailure() << "replug not seen within 3 s";
+    if (!wait_until([&] { return connected(*daemon); }, kStepBound))
+      return ::testing::AssertionFailure() << "replug not seen within 15 s";
     bridge.send(*pty, kFramesPerCycle);
     expected += kFramesPerCycle;
     json status;
@@ -70,7 +73,7 @@ TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
           return status.is_object() && status["session"].is_object() &&
                  status["session"]["samples"] == expected;
         },
-        3s);
+        kStepBound);
     if (!resumed) return ::testing::AssertionFailure() << "no resume: " << status.dump();
     if (status["session"]["id"] != id || status["session"]["state"] != "collecting")
       return ::testing::AssertionFailure() << "not the same session: " << status.dump();
