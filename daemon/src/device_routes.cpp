@@ -290,7 +290,7 @@ Reply DeviceRoutes::configure(const json& body) {
   if (values.empty()) return api_error(400, ApiError::bad_request, "give rate_hz, range or both");
   if (auto error = commands_unavailable()) return *error;
   // A session's samples must come from one configuration: change it between sessions.
-  if (store_.state() == "collecting")
+  if (store_.state() == SessionState::collecting)
     return api_error(409, ApiError::collecting, "a session is collecting; POST /stop first");
   CommandResult result;
   if (auto error = ask(protocol::Command::identify, {}, result)) return *error;

@@ -57,7 +57,7 @@ nlohmann::json check_json(const fit::QualityCheck& check) {
 }  // namespace
 
 nlohmann::json LiveFit::fit_once() {
-  if (store_.state() != "collecting") return nullptr;
+  if (store_.state() != SessionState::collecting) return nullptr;
   auto snapshot = store_.snapshot();
   if (!snapshot || snapshot->samples.size() < kMinSamples) return nullptr;
   if (snapshot->session_id == fitted_session_ && snapshot->samples.size() == fitted_samples_)

@@ -33,11 +33,11 @@ double Session::coverage_fraction() const {
   return static_cast<double>(regions_hit) / static_cast<double>(hit.size());
 }
 
-std::optional<std::string> Session::tick(Clock::time_point now) {
+std::optional<StopReason> Session::tick(Clock::time_point now) {
   if (!collecting) return std::nullopt;
-  if (duration_reached(now)) return "duration";
+  if (duration_reached(now)) return StopReason::duration;
   refresh_coverage();
-  if (auto_stop_coverage && coverage_fraction() >= *auto_stop_coverage) return "coverage";
+  if (auto_stop_coverage && coverage_fraction() >= *auto_stop_coverage) return StopReason::coverage;
   rate_window.emplace_back(now, sample_count);
   while (rate_window.size() > 2 && now - rate_window.front().first > kRateWindow)
     rate_window.pop_front();
@@ -52,7 +52,7 @@ std::optional<std::string> Session::tick(Clock::time_point now) {
   return std::nullopt;
 }
 
-void Session::stop(const std::string& reason, SystemClock::time_point when, Clock::time_point now) {
+void Session::stop(StopReason reason, SystemClock::time_point when, Clock::time_point now) {
   collecting = false;
   stopped_at = when;
   stop_reason = reason;
@@ -171,12 +171,12 @@ json Session::to_json() const {
   return {
       {"id", id},
       {"label", optional_json(label)},
-      {"state", collecting ? "collecting" : "stopped"},
+      {"state", to_string(state())},
       {"started_at", utc_iso8601(started_at)},
       {"stopped_at", stopped_at ? json(utc_iso8601(*stopped_at)) : json(nullptr)},
       {"samples", sample_count},
       {"rate_hz", std::round(rate_hz * 100) / 100},
-      {"stop_reason", optional_json(stop_reason)},
+      {"stop_reason", stop_reason ? json(to_string(*stop_reason)) : json(nullptr)},
       {"coverage",
        {{"fraction", coverage_fraction()},
         {"regions_total", hit.size()},

@@ -9,6 +9,7 @@
 #include <deque>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -16,10 +17,59 @@
 #include <nlohmann/json.hpp>
 
 #include "magcal/chip_source.hpp"
+#include "magcal/enum_names.hpp"
 #include "magcal/protocol/decoder.hpp"
 #include "sample_chunks.hpp"
 
 namespace magcal::daemon {
+
+// Why a session stopped collecting ("stop_reason" in the API and session.json).
+enum class StopReason {
+  requested,       // POST /stop
+  max_samples,     // its sample limit
+  duration,        // its duration_s
+  coverage,        // its auto_stop_coverage
+  daemon_restart,  // it was collecting when magcald died; recovered at the next start
+  units_changed,   // samples of another unit came (another device at the same path)
+};
+
+// The spellings of session.json and the API; web/API.md lists them (daemon_unit_test checks).
+inline constexpr EnumName<StopReason> kStopReasonNames[] = {
+    {StopReason::requested, "requested"},
+    {StopReason::max_samples, "max_samples"},
+    {StopReason::duration, "duration"},
+    {StopReason::coverage, "coverage"},
+    {StopReason::daemon_restart, "daemon_restart"},
+    {StopReason::units_changed, "units_changed"},
+};
+
+inline const char* to_string(StopReason reason) {
+  return name_of(kStopReasonNames, reason, "unknown");
+}
+inline std::optional<StopReason> parse_stop_reason(std::string_view text) {
+  return parse_name(kStopReasonNames, text);
+}
+
+// "state" of a session (collecting or stopped) and of the store in /status (idle before any
+// session, else its newest session's).
+enum class SessionState {
+  idle,
+  collecting,
+  stopped,
+};
+
+inline constexpr EnumName<SessionState> kSessionStateNames[] = {
+    {SessionState::idle, "idle"},
+    {SessionState::collecting, "collecting"},
+    {SessionState::stopped, "stopped"},
+};
+
+inline const char* to_string(SessionState state) {
+  return name_of(kSessionStateNames, state, "unknown");
+}
+inline std::optional<SessionState> parse_session_state(std::string_view text) {
+  return parse_name(kSessionStateNames, text);
+}
 
 class Session {
  public:
@@ -30,10 +80,10 @@ class Session {
 
   // Appends samples up to max_samples (counts; the rest are dropped). `on_sample` sees each kept
   // one (the store appends its CSV line). Returns why the session must stop now, if it must:
-  // "max_samples" or "duration".
+  // max_samples or duration.
   template <class OnSample>
-  std::optional<std::string> add(const std::vector<protocol::Sample>& batch, Clock::time_point now,
-                                 OnSample&& on_sample) {
+  std::optional<StopReason> add(const std::vector<protocol::Sample>& batch, Clock::time_point now,
+                                OnSample&& on_sample) {
     for (const auto& sample : batch) {
       if (max_samples && sample_count >= *max_samples) break;
       const Eigen::Vector3d value(sample.x, sample.y, sample.z);
@@ -41,15 +91,15 @@ class Session {
       on_sample(value);
       ++sample_count;
     }
-    if (max_samples && sample_count >= *max_samples) return "max_samples";
-    if (duration_reached(now)) return "duration";
+    if (max_samples && sample_count >= *max_samples) return StopReason::max_samples;
+    if (duration_reached(now)) return StopReason::duration;
     return std::nullopt;
   }
   // Every ~0.5 s while collecting: the duration and coverage limits, the coverage and the rate.
-  // Returns why the session must stop now ("duration" or "coverage"), if it must.
-  std::optional<std::string> tick(Clock::time_point now);
+  // Returns why the session must stop now (duration or coverage), if it must.
+  std::optional<StopReason> tick(Clock::time_point now);
   // Collecting → stopped with `reason`; the final rate and coverage.
-  void stop(const std::string& reason, SystemClock::time_point when, Clock::time_point now);
+  void stop(StopReason reason, SystemClock::time_point when, Clock::time_point now);
   // Classifies new samples by region (fit::coverage_region) under the coverage calibration: the
   // session's latest fit once there is one, else K = I around a sphere fit's centre (refitted as
   // the session grows).
@@ -63,6 +113,9 @@ class Session {
   // result carries no usable coverage (the session's is kept).
   bool adopt_result_coverage(const nlohmann::json& fitted);
   double coverage_fraction() const;
+  SessionState state() const {
+    return collecting ? SessionState::collecting : SessionState::stopped;
+  }
   // The session object of the API (web/API.md) and of session.json.
   nlohmann::json to_json() const;
 
@@ -73,7 +126,7 @@ class Session {
   SystemClock::time_point started_at;
   std::optional<SystemClock::time_point> stopped_at;
   Clock::time_point started_steady;  // for duration_s and the rate while collecting
-  std::optional<std::string> stop_reason;
+  std::optional<StopReason> stop_reason;
   std::optional<std::uint64_t> max_samples;
   std::optional<double> duration_s;          // seconds
   std::optional<double> auto_stop_coverage;  // fraction 0..1

@@ -263,12 +263,12 @@ void SessionStore::record_sync_job_locked(SyncJob& job) {
   }
 }
 
-void SessionStore::stop_locked(Stored& s, const std::string& reason) {
+void SessionStore::stop_locked(Stored& s, StopReason reason) {
   s.stop(reason, SystemClock::now(), Clock::now());
   s.close_log = true;  // sync() closes samples.csv once the rest is written
   changed_locked(s);
-  log::info("session " + s.id + " stopped (" + reason + "), " + std::to_string(s.sample_count) +
-            " samples");
+  log::info("session " + s.id + " stopped (" + to_string(reason) + "), " +
+            std::to_string(s.sample_count) + " samples");
 }
 
 void SessionStore::add_samples(const std::vector<protocol::Sample>& samples, protocol::Units units,
@@ -297,7 +297,7 @@ void SessionStore::add_samples_locked(Stored& s, const std::vector<protocol::Sam
       log::error("session " + s.id + ": samples in " + unit + " arrived after " +
                  std::to_string(s.sample_count) + " in " + s.units +
                  "; stopped so they are not mixed");
-      stop_locked(s, "units_changed");
+      stop_locked(s, StopReason::units_changed);
       return;
     }
     // Started before the format was known (--format auto hands on --units until the first
@@ -396,7 +396,7 @@ std::optional<json> SessionStore::stop() {
     std::lock_guard lock(mutex_);
     Stored* s = current_locked();
     if (s == nullptr || !s->collecting) return std::nullopt;
-    stop_locked(*s, "requested");
+    stop_locked(*s, StopReason::requested);
     session = s->to_json();
   }
   sync();  // its samples and session.json on disk before the reply
@@ -669,19 +669,18 @@ bool SessionStore::store_document(const std::string& session_id, const char* fil
   return true;
 }
 
-std::string SessionStore::state_locked() const {
-  if (sessions_.empty()) return "idle";
-  return sessions_.back()->collecting ? "collecting" : "stopped";
+SessionState SessionStore::state_locked() const {
+  return sessions_.empty() ? SessionState::idle : sessions_.back()->state();
 }
 
-std::string SessionStore::state() {
+SessionState SessionStore::state() {
   std::lock_guard lock(mutex_);
   return state_locked();
 }
 
 json SessionStore::status_json() {
   std::lock_guard lock(mutex_);
-  return {{"state", state_locked()},
+  return {{"state", to_string(state_locked())},
           {"session", sessions_.empty() ? json(nullptr) : sessions_.back()->to_json()},
           {"storage", storage_json_locked()},
           {"latest_result", latest_result_summary_locked()}};

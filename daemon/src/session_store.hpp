@@ -186,7 +186,7 @@ class SessionStore {
   bool store_document(const std::string& session_id, const char* file,
                       const nlohmann::json& document);
 
-  std::string state();                    // "idle", "collecting" or "stopped"
+  SessionState state();                   // idle, collecting or stopped
   nlohmann::json current_session_json();  // null when idle
   nlohmann::json sessions_json();         // {"sessions": [...]} newest first
   std::optional<nlohmann::json> session_json(const std::string& id);
@@ -226,10 +226,10 @@ class SessionStore {
   std::optional<std::string> write_document(const std::string& session_id, const std::string& file);
   Stored* current_locked();
   Stored* find_locked(const std::string& id);
-  void stop_locked(Stored& session, const std::string& reason);
+  void stop_locked(Stored& session, StopReason reason);
   nlohmann::json storage_json_locked() const;
   nlohmann::json latest_result_summary_locked() const;
-  std::string state_locked() const;
+  SessionState state_locked() const;
   // Marks the session's session.json as out of date (sync() writes it).
   static void changed_locked(Stored& session);
   void tick_locked(Clock::time_point now);

@@ -265,7 +265,13 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
       if (const auto when = parse_iso8601(*started)) s.started_at = *when;
     if (const auto stopped = optional_field<std::string>(saved, "stopped_at"))
       s.stopped_at = parse_iso8601(*stopped);
-    s.stop_reason = optional_field<std::string>(saved, "stop_reason");
+    if (const auto said = optional_field<std::string>(saved, "stop_reason")) {
+      // A spelling of no row (a newer magcald's, a hand edit) is not served as if it were one.
+      s.stop_reason = parse_stop_reason(*said);
+      if (!s.stop_reason)
+        log::warning("state dir: " + session_file.string() + ": unknown stop_reason '" + *said +
+                     "' (known: " + spellings(kStopReasonNames) + "); loaded as null");
+    }
     s.max_samples = optional_field<std::uint64_t>(saved, "max_samples");
     s.duration_s = optional_field<double>(saved, "duration_s");
     s.auto_stop_coverage = optional_field<double>(saved, "auto_stop_coverage");
@@ -284,7 +290,8 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
         s.regions_hit = static_cast<int>(std::count(s.hit.begin(), s.hit.end(), true));
       }
     }
-    needs_recovery = saved["state"] != "stopped";
+    needs_recovery =
+        parse_session_state(saved["state"].get<std::string>()) != SessionState::stopped;
   }
   s.collecting = needs_recovery;  // sorted out in load_samples() once the newest is known
 
@@ -349,7 +356,7 @@ void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) con
   if (s.collecting) {
     // It was collecting when the daemon died: what reached the disk is the session.
     s.collecting = false;
-    s.stop_reason = "daemon_restart";
+    s.stop_reason = StopReason::daemon_restart;
     s.stopped_at = modification_time(samples_file).value_or(SystemClock::now());
     if (*s.stopped_at < s.started_at) s.stopped_at = s.started_at;
     const double seconds = seconds_between(s.started_at, *s.stopped_at);
@@ -357,9 +364,9 @@ void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) con
     s.refresh_coverage();
     entry.recovered = true;
     log::notice("session " + s.id +
-                " was collecting when the daemon stopped; recovered as "
-                "stopped (daemon_restart) with " +
-                std::to_string(s.sample_count) + " samples");
+                " was collecting when the daemon stopped; recovered as stopped (" +
+                to_string(StopReason::daemon_restart) + ") with " + std::to_string(s.sample_count) +
+                " samples");
   } else if (!s.result || !s.adopt_result_coverage(*s.result)) {
     s.refresh_coverage();  // a fitted session keeps its result's coverage (saved with it)
   }

@@ -15,11 +15,15 @@
 #include <string>
 
 #include "daemon_harness.hpp"
+#include "markdown.hpp"
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 using magcal::testing::DaemonConfig;
 using magcal::testing::DaemonProcess;
+using magcal::testing::json_sketch;
+using magcal::testing::section;
+using magcal::testing::sketch_keys;
 using magcal::testing::wait_until;
 using nlohmann::json;
 
@@ -32,50 +36,6 @@ std::string api_md() {
   std::stringstream text;
   text << in.rdbuf();
   return text.str();
-}
-
-// The text of the section under `heading` (a whole "## ..." line), up to the next "## ".
-std::string section(const std::string& doc, const std::string& heading) {
-  const auto start = doc.find("\n" + heading + "\n");
-  if (start == std::string::npos) return {};
-  const auto body = start + heading.size() + 2;
-  const auto end = doc.find("\n## ", body);
-  return doc.substr(body, end == std::string::npos ? std::string::npos : end - body);
-}
-
-// The first ```json block of a section.
-std::string json_sketch(const std::string& text) {
-  const auto open = text.find("```json\n");
-  if (open == std::string::npos) return {};
-  const auto close = text.find("```", open + 8);
-  return text.substr(open + 8, close - open - 8);
-}
-
-// Dotted key paths of a JSON sketch: "device", "device.path", ... .
-Keys sketch_keys(const std::string& sketch) {
-  Keys keys;
-  std::vector<std::string> prefixes;
-  std::string last_key;
-  for (std::size_t i = 0; i < sketch.size(); ++i) {
-    const char c = sketch[i];
-    if (c == '"') {
-      const auto end = sketch.find('"', i + 1);
-      if (end == std::string::npos) break;
-      const std::string word = sketch.substr(i + 1, end - i - 1);
-      std::size_t next = end + 1;
-      while (next < sketch.size() && (sketch[next] == ' ' || sketch[next] == '\n')) ++next;
-      if (next < sketch.size() && sketch[next] == ':') {
-        keys.insert((prefixes.empty() ? "" : prefixes.back()) + word);
-        last_key = word;
-      }
-      i = end;
-    } else if (c == '{') {
-      prefixes.push_back(prefixes.empty() ? "" : prefixes.back() + last_key + ".");
-    } else if (c == '}' && !prefixes.empty()) {
-      prefixes.pop_back();
-    }
-  }
-  return keys;
 }
 
 // Dotted key paths of a real reply; the keys in `opaque` are leaves (documented elsewhere).

@@ -17,6 +17,7 @@
 #include <fstream>
 #include <future>
 #include <optional>
+#include <set>
 #include <sstream>
 #include <thread>
 
@@ -642,7 +643,7 @@ TEST(StateDir, LoadRecoversTheNewestCollectingSessionAndKeepsOnlyItsSamples) {
   EXPECT_EQ(last.session.id, "20260101-110000-3");
   EXPECT_TRUE(last.recovered);
   EXPECT_FALSE(last.session.collecting);
-  EXPECT_EQ(last.session.stop_reason, "daemon_restart");
+  EXPECT_EQ(last.session.stop_reason, StopReason::daemon_restart);
   EXPECT_EQ(last.session.label, "rig 3");
   EXPECT_EQ(last.session.sample_count, 2u);
   ASSERT_EQ(last.session.samples.size(), 2u);
@@ -660,6 +661,51 @@ TEST(StateDir, LoadRecoversTheNewestCollectingSessionAndKeepsOnlyItsSamples) {
   const StateDir::Loaded again = state_dir.load();
   EXPECT_EQ(again.torn_lines_dropped, 0u);
   EXPECT_TRUE(again.set_aside.empty());
+}
+
+// The spellings of no row are not served: a session.json's stop_reason that is none of the
+// table's (a hand edit, a newer magcald) loads as null, the rest of the session as written.
+TEST(StateDir, AStopReasonOfNoRowIsLoadedAsNullNotServedVerbatim) {
+  const TempDir dir("magcald-unit");
+  const fs::path session = dir.path() / "sessions" / "20260101-100000-1";
+  fs::create_directories(session);
+  write_text(session / "session.json",
+             R"({"id": "20260101-100000-1", "state": "stopped", "samples": 2, "label": "rig 3",
+                 "started_at": "2026-01-01T10:00:00Z", "stop_reason": "banana"})");
+  write_text(session / "samples.csv", "x,y,z\n1,2,3\n4,5,6\n");
+  SessionStore store(dir.path());
+  store.load();
+  const auto served = store.session_json("20260101-100000-1");
+  ASSERT_TRUE(served);
+  EXPECT_TRUE((*served)["stop_reason"].is_null()) << (*served)["stop_reason"];
+  EXPECT_EQ((*served)["state"], "stopped");
+  EXPECT_EQ((*served)["label"], "rig 3");
+  EXPECT_EQ((*served)["samples"], 2);
+  // A known one loads as itself.
+  write_text(session / "session.json",
+             R"({"id": "20260101-100000-1", "state": "stopped", "stop_reason": "units_changed"})");
+  const StateDir::Loaded loaded = StateDir(dir.path()).load();
+  ASSERT_EQ(loaded.sessions.size(), 1u);
+  EXPECT_EQ(loaded.sessions[0].session.stop_reason, StopReason::units_changed);
+}
+
+// web/API.md's session object and /status list exactly the spellings of the tables.
+TEST(SessionNames, ApiMdListsEveryStopReasonAndStateOfTheTables) {
+  const std::string api = read_text(MAGCAL_API_MD);
+  const std::string session =
+      magcal::testing::json_sketch(magcal::testing::section(api, "## Session object"));
+  const std::string status =
+      magcal::testing::json_sketch(magcal::testing::section(api, "## /status"));
+  std::set<std::string> reasons, states;
+  for (const auto& row : kStopReasonNames) reasons.insert(row.name);
+  for (const auto& row : kSessionStateNames) states.insert(row.name);
+  EXPECT_EQ(reasons.size(), 6u);
+  EXPECT_EQ(magcal::testing::sketch_alternatives(session, "stop_reason"), reasons);
+  EXPECT_EQ(magcal::testing::sketch_alternatives(status, "state"), states);
+  states.erase(to_string(SessionState::idle));  // a session is never idle, only the store
+  EXPECT_EQ(magcal::testing::sketch_alternatives(session, "state"), states);
+  for (const auto& row : kStopReasonNames)
+    EXPECT_EQ(parse_stop_reason(to_string(row.value)), row.value) << row.name;
 }
 
 TEST(StateDir, ASessionDirWithNeitherSessionJsonNorSamplesIsSkippedSayingSo) {
@@ -992,7 +1038,7 @@ TEST(Session, CoverageAfterAFitIsTheFitsDefinitionAndDrivesAutoStop) {
   // Later samples are classified under the fit's K and b: with all of them the session's
   // coverage is compute_coverage's of all, and it stops on it.
   EXPECT_FALSE(session.add(slice(600, 2000), t0 + std::chrono::milliseconds(600), count));
-  EXPECT_EQ(session.tick(t0 + std::chrono::milliseconds(1000)), "coverage");
+  EXPECT_EQ(session.tick(t0 + std::chrono::milliseconds(1000)), StopReason::coverage);
   const auto whole = magcal::fit::compute_coverage(all, b, K);
   EXPECT_EQ(session.regions_hit, whole.regions_hit);
   EXPECT_EQ(session.hit, whole.hit);
@@ -1036,12 +1082,13 @@ TEST(Session, LimitsCoverageAndRateWithoutAnyFile) {
   EXPECT_GT(cap, 0.0);
   EXPECT_LT(cap, 0.5);
   EXPECT_FALSE(session.add(slice(200, 900), t0 + std::chrono::milliseconds(1100), count));
-  EXPECT_EQ(session.tick(t0 + std::chrono::milliseconds(1500)), "coverage");
+  EXPECT_EQ(session.tick(t0 + std::chrono::milliseconds(1500)), StopReason::coverage);
   EXPECT_GT(session.coverage_fraction(), cap);
-  EXPECT_EQ(session.add(ring(500), t0 + std::chrono::milliseconds(1600), count), "max_samples");
+  EXPECT_EQ(session.add(ring(500), t0 + std::chrono::milliseconds(1600), count),
+            StopReason::max_samples);
   EXPECT_EQ(session.sample_count, 1000u);
   EXPECT_EQ(seen, 1000u);
-  session.stop("max_samples", Session::SystemClock::now(), t0 + std::chrono::seconds(2));
+  session.stop(StopReason::max_samples, Session::SystemClock::now(), t0 + std::chrono::seconds(2));
   const auto json = session.to_json();
   EXPECT_EQ(json["state"], "stopped");
   EXPECT_EQ(json["stop_reason"], "max_samples");
@@ -1054,7 +1101,7 @@ TEST(Session, LimitsCoverageAndRateWithoutAnyFile) {
   timed.started_steady = t0;
   timed.duration_s = 1.5;
   EXPECT_FALSE(timed.add(ring(10), t0 + std::chrono::seconds(1), count));
-  EXPECT_EQ(timed.add(ring(10), t0 + std::chrono::seconds(2), count), "duration");
+  EXPECT_EQ(timed.add(ring(10), t0 + std::chrono::seconds(2), count), StopReason::duration);
   Session idle;
   idle.started_steady = t0;
   idle.duration_s = 0.1;
