@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <type_traits>
 
 #include "magcal/fit/fit.hpp"
 #include "utc_time.hpp"
@@ -21,7 +23,79 @@ constexpr double kCenterMoveFraction = 0.01;
 // Window of the live rate estimate.
 constexpr auto kRateWindow = std::chrono::seconds(2);
 
+template <class T>
+std::optional<T> optional_field(const json& object, const char* key) {
+  const auto it = object.find(key);
+  if (it == object.end() || it->is_null()) return std::nullopt;
+  if constexpr (std::is_same_v<T, std::string>) {
+    if (!it->is_string()) return std::nullopt;
+  } else if constexpr (std::is_same_v<T, std::uint64_t>) {
+    if (!it->is_number_unsigned()) return std::nullopt;
+  } else {
+    if (!it->is_number() || !std::isfinite(it->template get<double>())) return std::nullopt;
+  }
+  return it->get<T>();
+}
+
+// The string at `key`, or "" when absent or not a string (files on disk are untrusted).
+std::string string_field(const json& object, const char* key) {
+  return optional_field<std::string>(object, key).value_or("");
+}
+
+// Whether a session.json's writer told magcald's default chip from --chip ("default" from
+// "configured"): format_version 2 says so; a version 1 file with "result_acceptance" was written
+// after it too (that key came later than the third chip source).
+bool tells_default_chip(const json& saved) {
+  const auto version = optional_field<std::uint64_t>(saved, "format_version");
+  if (version && *version >= Session::kFileFormatChipDefault) return true;
+  return saved.contains("result_acceptance");
+}
+
+// coverage.hit: one '0' or '1' a region.
+std::string hit_text(const std::vector<bool>& hit) {
+  std::string text(hit.size(), '0');
+  for (std::size_t i = 0; i < hit.size(); ++i)
+    if (hit[i]) text[i] = '1';
+  return text;
+}
+
+// hit_text read back into `hit`; false (and `hit` untouched) for a text of another length or
+// with another character.
+bool read_hit_text(const std::string& text, std::vector<bool>& hit) {
+  if (text.size() != hit.size() || text.find_first_not_of("01") != std::string::npos) return false;
+  for (std::size_t i = 0; i < text.size(); ++i) hit[i] = text[i] == '1';
+  return true;
+}
+
 }  // namespace
+
+std::string session_id(std::chrono::system_clock::time_point started, std::uint64_t number) {
+  return format_utc(started, "%Y%m%d-%H%M%S") + "-" + std::to_string(number);
+}
+
+std::optional<SessionId> parse_session_id(const std::string& id) {
+  const auto dash = id.rfind('-');
+  if (dash == std::string::npos || dash + 1 >= id.size() || id.size() > 64) return std::nullopt;
+  SessionId parsed;
+  for (std::size_t i = dash + 1; i < id.size(); ++i) {
+    if (id[i] < '0' || id[i] > '9') return std::nullopt;
+    const auto digit = static_cast<std::uint64_t>(id[i] - '0');
+    // Would wrap: not an id of ours.
+    if (parsed.number > (UINT64_MAX - digit) / 10) return std::nullopt;
+    parsed.number = parsed.number * 10 + digit;
+  }
+  int year = 0, month = 0, day = 0, hour = 0, minute = 0, second = 0;
+  if (std::sscanf(id.c_str(), "%4d%2d%2d-%2d%2d%2d", &year, &month, &day, &hour, &minute,
+                  &second) != 6)
+    return std::nullopt;
+  char text[32];
+  std::snprintf(text, sizeof text, "%04d-%02d-%02dT%02d:%02d:%02dZ", year, month, day, hour, minute,
+                second);
+  const auto started = parse_utc_iso8601(text);
+  if (!started) return std::nullopt;
+  parsed.started = *started;
+  return parsed;
+}
 
 Session::Session() : hit(fit::kCoverageRegions, false) {}
 
@@ -112,11 +186,8 @@ bool Session::adopt_result_coverage(const json& fitted) {
   if (!fitted.is_object() || !fitted.contains("coverage") || !fitted["coverage"].is_object())
     return false;
   const json& coverage = fitted["coverage"];
-  if (!coverage.contains("hit") || !coverage["hit"].is_string()) return false;
-  const std::string text = coverage["hit"].get<std::string>();
-  if (text.size() != hit.size() || text.find_first_not_of("01") != std::string::npos) return false;
   std::vector<bool> result_hit(hit.size());
-  for (std::size_t i = 0; i < text.size(); ++i) result_hit[i] = text[i] == '1';
+  if (!read_hit_text(string_field(coverage, "hit"), result_hit)) return false;
   // Its K and b classify later samples (a fit while collecting) only when they are in the
   // samples' unit; otherwise the calibration the session had stays.
   Eigen::Matrix3d K = coverage_K;
@@ -161,9 +232,6 @@ bool Session::adopt_result_coverage(const json& fitted) {
 }
 
 json Session::to_json() const {
-  std::string hit_text(hit.size(), '0');
-  for (std::size_t i = 0; i < hit.size(); ++i)
-    if (hit[i]) hit_text[i] = '1';
   auto optional_json = [](const auto& value) -> json {
     if (value) return *value;
     return nullptr;
@@ -181,7 +249,7 @@ json Session::to_json() const {
        {{"fraction", coverage_fraction()},
         {"regions_total", hit.size()},
         {"regions_hit", regions_hit},
-        {"hit", hit_text}}},
+        {"hit", hit_text(hit)}}},
       {"has_result", result.has_value()},
       // The history shows it beside the result: a good verdict can fail the station's limits.
       {"result_acceptance",
@@ -194,6 +262,59 @@ json Session::to_json() const {
       {"chip_source", chip_source ? json(to_string(*chip_source)) : json(nullptr)},
       {"units", units.empty() ? json(nullptr) : json(units)},
   };
+}
+
+json Session::to_file_json() const {
+  json saved = to_json();
+  saved["format_version"] = kFileFormat;
+  return saved;
+}
+
+SessionFromJson Session::from_json(const json& saved) {
+  SessionFromJson read;
+  if (!saved.is_object()) return {std::nullopt, "not a JSON object", {}};
+  const std::string id = string_field(saved, "id");
+  const auto parsed_id = parse_session_id(id);
+  if (!parsed_id) return {std::nullopt, "its id is no session id", {}};
+  const auto state = optional_field<std::string>(saved, "state");
+  if (!state) return {std::nullopt, "it has no state", {}};
+  Session s;
+  s.id = id;
+  s.number = parsed_id->number;
+  s.started_at = parsed_id->started;
+  if (const auto started = optional_field<std::string>(saved, "started_at"))
+    if (const auto when = parse_utc_iso8601(*started)) s.started_at = *when;
+  if (const auto stopped = optional_field<std::string>(saved, "stopped_at"))
+    s.stopped_at = parse_utc_iso8601(*stopped);
+  // Anything but stopped is taken for collecting: the loader recovers it (daemon_restart).
+  const auto known_state = parse_session_state(*state);
+  s.collecting = known_state != SessionState::stopped;
+  if (!known_state || *known_state == SessionState::idle)
+    read.ignored.push_back("unknown state '" + *state + "', taken for collecting");
+  if (const auto said = optional_field<std::string>(saved, "stop_reason")) {
+    // A spelling of no row (a newer magcald's, a hand edit) is not served as if it were one.
+    s.stop_reason = parse_stop_reason(*said);
+    if (!s.stop_reason)
+      read.ignored.push_back("unknown stop_reason '" + *said +
+                             "' (known: " + spellings(kStopReasonNames) + "); loaded as null");
+  }
+  s.label = optional_field<std::string>(saved, "label");
+  s.max_samples = optional_field<std::uint64_t>(saved, "max_samples");
+  s.duration_s = optional_field<double>(saved, "duration_s");
+  s.auto_stop_coverage = optional_field<double>(saved, "auto_stop_coverage");
+  s.rate_hz = optional_field<double>(saved, "rate_hz").value_or(0);
+  if (saved.contains("bridge") && saved["bridge"].is_object()) s.bridge = saved["bridge"];
+  s.chip = string_field(saved, "chip");
+  if (!s.chip.empty())
+    s.chip_source =
+        recorded_chip_source(string_field(saved, "chip_source"), tells_default_chip(saved));
+  s.units = string_field(saved, "units");
+  s.sample_count = optional_field<std::uint64_t>(saved, "samples").value_or(0);
+  if (saved.contains("coverage") && saved["coverage"].is_object() &&
+      read_hit_text(string_field(saved["coverage"], "hit"), s.hit))
+    s.regions_hit = static_cast<int>(std::count(s.hit.begin(), s.hit.end(), true));
+  read.session = std::move(s);
+  return read;
 }
 
 }  // namespace magcal::daemon

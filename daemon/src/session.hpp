@@ -71,10 +71,27 @@ inline std::optional<SessionState> parse_session_state(std::string_view text) {
   return parse_name(kSessionStateNames, text);
 }
 
+// A session id, "YYYYMMDD-HHMMSS-N": its UTC start time to the second, then a counter that only
+// keeps ids unique (it says nothing about order).
+struct SessionId {
+  std::uint64_t number = 0;
+  std::chrono::system_clock::time_point started;
+};
+std::string session_id(std::chrono::system_clock::time_point started, std::uint64_t number);
+// nullopt for a name that is no session id (a directory made by hand or another program).
+std::optional<SessionId> parse_session_id(const std::string& id);
+
+struct SessionFromJson;
+
 class Session {
  public:
   using Clock = std::chrono::steady_clock;
   using SystemClock = std::chrono::system_clock;
+
+  // session.json's "format_version", as written; from version 2 on, its "chip_source" tells
+  // magcald's default chip ("default") from --chip's ("configured").
+  static constexpr std::uint64_t kFileFormat = 2;
+  static constexpr std::uint64_t kFileFormatChipDefault = 2;
 
   Session();
 
@@ -116,8 +133,16 @@ class Session {
   SessionState state() const {
     return collecting ? SessionState::collecting : SessionState::stopped;
   }
-  // The session object of the API (web/API.md) and of session.json.
+  // The session object of the API (web/API.md).
   nlohmann::json to_json() const;
+  // session.json: the session object and its format_version.
+  nlohmann::json to_file_json() const;
+  // A session.json read back (every format_version written so far): what to_file_json wrote,
+  // but `result` and `verification` (their own files), and what follows from them
+  // (has_result, result_acceptance). A value of no row (stop_reason "banana") is read as null
+  // and named in `ignored`; a document that is no session (no object, no session id, no state)
+  // is a reason.
+  static SessionFromJson from_json(const nlohmann::json& saved);
 
   std::string id;            // "YYYYMMDD-HHMMSS-N"
   std::uint64_t number = 0;  // N: keeps ids unique, says nothing about order
@@ -162,6 +187,13 @@ class Session {
 
  private:
   bool duration_reached(Clock::time_point now) const;
+};
+
+// What Session::from_json made of a document: the session, or why the document is none.
+struct SessionFromJson {
+  std::optional<Session> session;
+  std::string error;                 // when there is no session
+  std::vector<std::string> ignored;  // values read as null, in words, for the log
 };
 
 }  // namespace magcal::daemon

@@ -159,9 +159,7 @@ std::optional<SessionStore::SyncJob> SessionStore::take_sync_job_locked(Stored& 
     }
   }
   if (s.version != s.saved_version || job.open_files || job.rewrite) {
-    json saved = s.to_json();
-    saved["format_version"] = StateDir::kSessionFormat;
-    job.session_file = saved.dump(2) + "\n";
+    job.session_file = s.to_file_json().dump(2) + "\n";
     job.version = s.version;
   }
   if (!s.log_broken) job.bytes = std::move(s.pending);
@@ -369,10 +367,10 @@ std::optional<json> SessionStore::start_locked(const StartRequest& request) {
   s->number = next_session_number_++;
   s->started_at = SystemClock::now();
   s->started_steady = Clock::now();
-  s->id = format_utc(s->started_at, "%Y%m%d-%H%M%S") + "-" + std::to_string(s->number);
+  s->id = session_id(s->started_at, s->number);
   while (find_locked(s->id) != nullptr) {  // a dir of that name already exists (made by hand)
     s->number = next_session_number_++;
-    s->id = format_utc(s->started_at, "%Y%m%d-%H%M%S") + "-" + std::to_string(s->number);
+    s->id = session_id(s->started_at, s->number);
   }
   s->label = request.label;
   // Memory is the bound: every session has a sample limit, the default unless asked otherwise.

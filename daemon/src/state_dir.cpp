@@ -4,12 +4,8 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cmath>
-#include <cstdio>
-#include <ctime>
 #include <system_error>
 #include <tuple>
-#include <type_traits>
 
 #include "log.hpp"
 
@@ -20,34 +16,6 @@ using nlohmann::json;
 using SystemClock = std::chrono::system_clock;
 
 namespace {
-
-std::optional<SystemClock::time_point> parse_iso8601(const std::string& text) {
-  struct tm parts {};
-  int year = 0, month = 0, day = 0, hour = 0, minute = 0, second = 0;
-  char zulu = 0;
-  if (std::sscanf(text.c_str(), "%4d-%2d-%2dT%2d:%2d:%2d%c", &year, &month, &day, &hour, &minute,
-                  &second, &zulu) != 7 ||
-      zulu != 'Z')
-    return std::nullopt;
-  parts.tm_year = year - 1900;
-  parts.tm_mon = month - 1;
-  parts.tm_mday = day;
-  parts.tm_hour = hour;
-  parts.tm_min = minute;
-  parts.tm_sec = second;
-  return SystemClock::from_time_t(timegm(&parts));
-}
-
-// Whether a session.json's writer told magcald's default chip from --chip ("default" from
-// "configured"): format_version 2 says so; a version 1 file with "result_acceptance" was written
-// after it too (that key came later than the third chip source).
-bool tells_default_chip(const json& saved) {
-  const auto version = saved.find("format_version");
-  if (version != saved.end() && version->is_number_unsigned() &&
-      version->get<std::uint64_t>() >= StateDir::kSessionFormatChipDefault)
-    return true;
-  return saved.contains("result_acceptance");
-}
 
 // A fit stored by a magcald that wrote "configured" for its default chip too (or, earlier, no
 // chip source) says that of its chip; its session reads "unrecorded" (recorded_chip_source), and
@@ -61,35 +29,9 @@ void adopt_unrecorded_chip_source(const Session& s, json& result) {
     result["chip_source"] = to_string(ChipSource::unrecorded);
 }
 
-// Session ids are "YYYYMMDD-HHMMSS-N" (UTC start time, then a counter that only grows). The
-// counter only keeps ids unique; sessions are ordered by their recorded start time.
-// A number at or above this is not taken for the counter (a planted or hand-made directory
-// name must not push it to wrap); a real rig never starts a trillion sessions.
+// A number at or above this is not taken for a session id's counter (a planted or hand-made
+// directory name must not push it to wrap); a real rig never starts a trillion sessions.
 constexpr std::uint64_t kCounterCeiling = 1'000'000'000'000;
-
-std::optional<std::uint64_t> session_number(const std::string& id) {
-  const auto dash = id.rfind('-');
-  if (dash == std::string::npos || dash + 1 >= id.size() || id.size() > 64) return std::nullopt;
-  std::uint64_t number = 0;
-  for (std::size_t i = dash + 1; i < id.size(); ++i) {
-    if (id[i] < '0' || id[i] > '9') return std::nullopt;
-    const auto digit = static_cast<std::uint64_t>(id[i] - '0');
-    if (number > (UINT64_MAX - digit) / 10) return std::nullopt;  // would wrap: not an id of ours
-    number = number * 10 + digit;
-  }
-  return number;
-}
-
-std::optional<SystemClock::time_point> time_of_session_id(const std::string& id) {
-  int year = 0, month = 0, day = 0, hour = 0, minute = 0, second = 0;
-  if (std::sscanf(id.c_str(), "%4d%2d%2d-%2d%2d%2d", &year, &month, &day, &hour, &minute,
-                  &second) != 6)
-    return std::nullopt;
-  char text[32];
-  std::snprintf(text, sizeof text, "%04d-%02d-%02dT%02d:%02d:%02dZ", year, month, day, hour, minute,
-                second);
-  return parse_iso8601(text);
-}
 
 std::optional<SystemClock::time_point> modification_time(const fs::path& path) {
   struct stat info {};
@@ -99,20 +41,6 @@ std::optional<SystemClock::time_point> modification_time(const fs::path& path) {
 
 double seconds_between(SystemClock::time_point from, SystemClock::time_point to) {
   return std::chrono::duration<double>(to - from).count();
-}
-
-template <class T>
-std::optional<T> optional_field(const json& object, const char* key) {
-  const auto it = object.find(key);
-  if (it == object.end() || it->is_null()) return std::nullopt;
-  if constexpr (std::is_same_v<T, std::string>) {
-    if (!it->is_string()) return std::nullopt;
-  } else if constexpr (std::is_same_v<T, std::uint64_t>) {
-    if (!it->is_number_unsigned()) return std::nullopt;
-  } else {
-    if (!it->is_number() || !std::isfinite(it->template get<double>())) return std::nullopt;
-  }
-  return it->get<T>();
 }
 
 // The string at `key`, or "" when absent or not a string (files on disk are untrusted).
@@ -141,6 +69,13 @@ std::string set_aside(const fs::path& file, StateDir::Loaded& into) {
   return moved ? moved->string() : std::string("(rename failed)");
 }
 
+// A document's "result_seq", nullopt when it has none that is a number.
+std::optional<std::uint64_t> result_seq_field(const json& stored) {
+  const auto it = stored.is_object() ? stored.find("result_seq") : stored.end();
+  if (it == stored.end() || !it->is_number_unsigned()) return std::nullopt;
+  return it->get<std::uint64_t>();
+}
+
 // One sequenced document as read back: its result_seq is missing only where the kind allows it.
 struct LoadedDocument {
   json document;
@@ -159,7 +94,7 @@ std::optional<LoadedDocument> load_sequenced_document(const fs::path& directory,
   const json stored = json::parse(*text, nullptr, false);
   const bool wrapped =
       stored.is_object() && stored.contains(kind.key) && stored[kind.key].is_object();
-  const auto seq = wrapped ? optional_field<std::uint64_t>(stored, "result_seq") : std::nullopt;
+  const auto seq = wrapped ? result_seq_field(stored) : std::nullopt;
   // A result_seq that is there must be a number, even where a missing one is allowed.
   const bool seq_ok = seq || (kind.seq_may_be_missing && wrapped && !stored.contains("result_seq"));
   if (!seq_ok) {
@@ -179,9 +114,82 @@ void raise_result_seq_of(const fs::path& directory, StateDir::Loaded& into) {
     const auto text = storage::read_small_file(directory / kind->file);
     if (!text) continue;
     const json stored = json::parse(*text, nullptr, false);
-    if (const auto seq =
-            stored.is_object() ? optional_field<std::uint64_t>(stored, "result_seq") : std::nullopt)
+    if (const auto seq = result_seq_field(stored))
       into.result_seq = std::max(into.result_seq, *seq);
+  }
+}
+
+// Neither session.json nor samples.csv: a session that died before its session.json reached
+// the disk (the directory is made first).
+bool never_reached_disk(const fs::path& directory, const storage::StateFileText& read) {
+  std::error_code samples_error;
+  return !read.text && !read.error &&
+         fs::symlink_status(directory / StateDir::kSamplesFile, samples_error).type() ==
+             fs::file_type::not_found;
+}
+
+// Raises the next session number above `id`'s counter: its id is never given again.
+void keep_id_taken(const SessionId& id, StateDir::Loaded& into) {
+  if (id.number < kCounterCeiling)
+    into.next_session_number = std::max(into.next_session_number, id.number + 1);
+}
+
+// The session of `read` (session.json), or, when it is unusable, one rebuilt from the
+// directory's name and marked collecting, so load_samples recovers it from its samples. Says
+// why in the log; a damaged file is set aside, an unreadable one left alone (keep_files).
+Session read_session_file(const fs::path& file, const std::string& id, const SessionId& parsed,
+                          const storage::StateFileText& read, StateDir::Loaded::Entry& entry,
+                          StateDir::Loaded& into) {
+  SessionFromJson from_file{std::nullopt, "", {}};
+  if (read.text) {
+    from_file = Session::from_json(json::parse(*read.text, nullptr, false));
+    if (from_file.session && from_file.session->id != id) {
+      from_file.session.reset();
+      from_file.error = "its id is not its directory's name";
+    }
+  }
+  if (from_file.session) {
+    for (const std::string& ignored : from_file.ignored)
+      log::warning("state dir: " + file.string() + ": " + ignored);
+    return std::move(*from_file.session);
+  }
+  if (read.error && !read.not_a_file) {
+    // Not readable by us (EACCES): served as rebuilt from its samples, but not rewritten.
+    log::warning("state dir: " + *read.error + "; left in place, session " + id +
+                 " is rebuilt from its samples in memory only");
+    into.unreadable.push_back(*read.error);
+    entry.keep_files = true;
+  } else if (read.text) {
+    log::warning("state dir: " + file.string() + " is damaged (" + from_file.error +
+                 "); set aside as " + set_aside(file, into) +
+                 ", the session is rebuilt from its samples");
+  } else {
+    log::warning("state dir: " + file.string() +
+                 " is missing; the session is rebuilt from its samples");
+  }
+  Session rebuilt;
+  rebuilt.id = id;
+  rebuilt.number = parsed.number;
+  rebuilt.started_at = parsed.started;
+  rebuilt.collecting = true;  // sorted out in load_samples() once the newest is known
+  return rebuilt;
+}
+
+// The session's result.json and verification.json, each set aside when damaged.
+void load_documents(const fs::path& directory, StateDir::Loaded::Entry& entry,
+                    StateDir::Loaded& into) {
+  Session& s = entry.session;
+  if (auto fit = load_sequenced_document(directory, kFitDocument, into)) {
+    s.result = std::move(fit->document);
+    adopt_unrecorded_chip_source(s, *s.result);
+    s.result_seq = *fit->result_seq;
+    s.fitted_at = std::move(fit->made_at);
+  }
+  if (auto verification = load_sequenced_document(directory, kVerificationDocument, into)) {
+    s.verification = std::move(verification->document);
+    s.verification_seq = verification->result_seq.value_or(0);
+    entry.verification_numbered = !verification->result_seq;  // numbered in load()
+    s.verified_at = std::move(verification->made_at);
   }
 }
 
@@ -206,109 +214,30 @@ storage::StatePath StateDir::latest_result_file() const {
 
 void StateDir::load_session(const fs::path& directory, Loaded& into) const {
   const std::string id = directory.filename().string();
-  const auto number = session_number(id);
-  const auto id_time = time_of_session_id(id);
-  if (!number || !id_time) {
+  const auto parsed = parse_session_id(id);
+  if (!parsed) {
     // Kept apart from the sessions, by hand or by another program: not ours to load or move.
     const std::string reason = "not a session directory: its name is no session id";
     log::warning("state dir: ignoring " + directory.string() + " (" + reason + ")");
     into.skipped.push_back({id, reason});
     return;
   }
-  Loaded::Entry entry;
-  Session& s = entry.session;
-  s.id = id;
-  s.number = *number;
-  s.started_at = *id_time;
-  bool needs_recovery = false;  // the session was collecting, or its session.json is unusable
-
-  const fs::path session_file = directory / kSessionFile;
-  const storage::StateFileText read = storage::read_state_file(session_file);
-  const std::optional<std::string>& text = read.text;
-  std::error_code samples_error;
-  if (!text && !read.error &&
-      fs::symlink_status(directory / kSamplesFile, samples_error).type() ==
-          fs::file_type::not_found) {
-    // Neither file: a session that died before its session.json reached the disk (the
-    // directory is made first). Nothing of it to serve; loaded, it would be an empty session
-    // shown as the newest. Its id stays taken.
+  const fs::path file = directory / kSessionFile;
+  const storage::StateFileText read = storage::read_state_file(file);
+  if (never_reached_disk(directory, read)) {
+    // Nothing of it to serve; loaded, it would be an empty session shown as the newest.
     const std::string reason = std::string("no ") + kSessionFile + " and no " + kSamplesFile +
                                ": the session never reached the disk, " + files_in(directory);
     log::warning("state dir: skipping " + directory.string() + " (" + reason + "); left in place");
     into.skipped.push_back({id, reason});
-    if (s.number < kCounterCeiling)
-      into.next_session_number = std::max(into.next_session_number, s.number + 1);
+    keep_id_taken(*parsed, into);
     raise_result_seq_of(directory, into);
     return;
   }
-  const json saved = text ? json::parse(*text, nullptr, false) : json();
-  const bool valid = saved.is_object() && string_field(saved, "id") == id &&
-                     saved.contains("state") && saved["state"].is_string();
-  if (!valid) {
-    if (read.error && !read.not_a_file) {
-      // Not readable by us (EACCES): served as rebuilt from its samples, but not rewritten.
-      log::warning("state dir: " + *read.error + "; left in place, session " + id +
-                   " is rebuilt from its samples in memory only");
-      into.unreadable.push_back(*read.error);
-      entry.keep_files = true;
-    } else if (text) {
-      log::warning("state dir: " + session_file.string() + " is damaged; set aside as " +
-                   set_aside(session_file, into) + ", the session is rebuilt from its samples");
-    } else {
-      log::warning("state dir: " + session_file.string() +
-                   " is missing; the session is rebuilt from its samples");
-    }
-    needs_recovery = true;
-  } else {
-    s.label = optional_field<std::string>(saved, "label");
-    if (const auto started = optional_field<std::string>(saved, "started_at"))
-      if (const auto when = parse_iso8601(*started)) s.started_at = *when;
-    if (const auto stopped = optional_field<std::string>(saved, "stopped_at"))
-      s.stopped_at = parse_iso8601(*stopped);
-    if (const auto said = optional_field<std::string>(saved, "stop_reason")) {
-      // A spelling of no row (a newer magcald's, a hand edit) is not served as if it were one.
-      s.stop_reason = parse_stop_reason(*said);
-      if (!s.stop_reason)
-        log::warning("state dir: " + session_file.string() + ": unknown stop_reason '" + *said +
-                     "' (known: " + spellings(kStopReasonNames) + "); loaded as null");
-    }
-    s.max_samples = optional_field<std::uint64_t>(saved, "max_samples");
-    s.duration_s = optional_field<double>(saved, "duration_s");
-    s.auto_stop_coverage = optional_field<double>(saved, "auto_stop_coverage");
-    s.rate_hz = optional_field<double>(saved, "rate_hz").value_or(0);
-    if (saved.contains("bridge") && saved["bridge"].is_object()) s.bridge = saved["bridge"];
-    s.chip = string_field(saved, "chip");
-    if (!s.chip.empty())
-      s.chip_source =
-          recorded_chip_source(string_field(saved, "chip_source"), tells_default_chip(saved));
-    s.units = string_field(saved, "units");
-    s.sample_count = optional_field<std::uint64_t>(saved, "samples").value_or(0);
-    if (saved.contains("coverage") && saved["coverage"].is_object()) {
-      const std::string hit = string_field(saved["coverage"], "hit");
-      if (hit.size() == s.hit.size()) {
-        for (std::size_t i = 0; i < hit.size(); ++i) s.hit[i] = hit[i] == '1';
-        s.regions_hit = static_cast<int>(std::count(s.hit.begin(), s.hit.end(), true));
-      }
-    }
-    needs_recovery =
-        parse_session_state(saved["state"].get<std::string>()) != SessionState::stopped;
-  }
-  s.collecting = needs_recovery;  // sorted out in load_samples() once the newest is known
-
-  if (auto fit = load_sequenced_document(directory, kFitDocument, into)) {
-    s.result = std::move(fit->document);
-    adopt_unrecorded_chip_source(s, *s.result);
-    s.result_seq = *fit->result_seq;
-    s.fitted_at = std::move(fit->made_at);
-  }
-  if (auto verification = load_sequenced_document(directory, kVerificationDocument, into)) {
-    s.verification = std::move(verification->document);
-    s.verification_seq = verification->result_seq.value_or(0);
-    entry.verification_numbered = !verification->result_seq;  // numbered in load()
-    s.verified_at = std::move(verification->made_at);
-  }
-  if (s.number < kCounterCeiling)
-    into.next_session_number = std::max(into.next_session_number, s.number + 1);
+  Loaded::Entry entry;
+  entry.session = read_session_file(file, id, *parsed, read, entry, into);
+  load_documents(directory, entry, into);
+  keep_id_taken(*parsed, into);
   into.sessions.push_back(std::move(entry));
 }
 

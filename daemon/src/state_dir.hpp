@@ -4,7 +4,8 @@
 // calls it, once to load and on every write for a file's place.
 //
 // Layout (--state-dir):
-//   sessions/<id>/session.json   the session object plus its limits (replaced atomically)
+//   sessions/<id>/session.json   the session object plus its limits (replaced atomically);
+//                                written and read by Session (to_file_json, from_json)
 //   sessions/<id>/samples.csv    "x_uT,y_uT,z_uT" header (older: "x,y,z"), one sample a line,
 //                                appended, fdatasync'd <= 0.5 s
 //   sessions/<id>/result.json    that session's latest fit {result_seq, fitted_at, verdict, result}
@@ -51,10 +52,7 @@ class StateDir {
   static constexpr const char* kResultFile = "result.json";
   static constexpr const char* kVerificationFile = "verification.json";
   static constexpr const char* kSelfTestFile = "selftest.json";
-  // session.json's "format_version", as written; from version 2 on, its "chip_source" tells
-  // magcald's default chip ("default") from --chip's ("configured").
-  static constexpr std::uint64_t kSessionFormat = 2;
-  static constexpr std::uint64_t kSessionFormatChipDefault = 2;
+  // session.json's layout and format_version are Session's (to_file_json, from_json).
 
   explicit StateDir(std::filesystem::path root) : root_(std::move(root)) {}
 

@@ -1,5 +1,6 @@
 #include "utc_time.hpp"
 
+#include <cstdio>
 #include <ctime>
 
 namespace magcal::daemon {
@@ -15,6 +16,23 @@ std::string format_utc(std::chrono::system_clock::time_point time, const char* p
   const std::size_t length = std::strftime(text, sizeof text, pattern, &parts);
 #pragma GCC diagnostic pop
   return std::string(text, length);
+}
+
+std::optional<std::chrono::system_clock::time_point> parse_utc_iso8601(const std::string& text) {
+  struct tm parts {};
+  int year = 0, month = 0, day = 0, hour = 0, minute = 0, second = 0;
+  char zulu = 0;
+  if (std::sscanf(text.c_str(), "%4d-%2d-%2dT%2d:%2d:%2d%c", &year, &month, &day, &hour, &minute,
+                  &second, &zulu) != 7 ||
+      zulu != 'Z')
+    return std::nullopt;
+  parts.tm_year = year - 1900;
+  parts.tm_mon = month - 1;
+  parts.tm_mday = day;
+  parts.tm_hour = hour;
+  parts.tm_min = minute;
+  parts.tm_sec = second;
+  return std::chrono::system_clock::from_time_t(timegm(&parts));
 }
 
 }  // namespace magcal::daemon

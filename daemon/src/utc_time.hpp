@@ -3,6 +3,7 @@
 #pragma once
 
 #include <chrono>
+#include <optional>
 #include <string>
 
 namespace magcal::daemon {
@@ -16,5 +17,7 @@ std::string format_utc(std::chrono::system_clock::time_point time, const char* p
 inline std::string utc_iso8601(std::chrono::system_clock::time_point time) {
   return format_utc(time, "%Y-%m-%dT%H:%M:%SZ");
 }
+// utc_iso8601's text read back; nullopt for anything else.
+std::optional<std::chrono::system_clock::time_point> parse_utc_iso8601(const std::string& text);
 
 }  // namespace magcal::daemon

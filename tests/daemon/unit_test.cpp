@@ -7,6 +7,7 @@
 #include <unistd.h>
 #include "daemon_harness.hpp"
 #include "markdown.hpp"
+#include "old_session_files.hpp"
 #include "temp_dir.hpp"
 #include "text_files.hpp"
 
@@ -1106,4 +1107,120 @@ TEST(Session, LimitsCoverageAndRateWithoutAnyFile) {
   idle.started_steady = t0;
   idle.duration_s = 0.1;
   EXPECT_FALSE(idle.tick(t0 + std::chrono::seconds(5))) << "a stopped session has no limits";
+}
+
+namespace {
+
+// Every field session.json holds, compared one by one (Session has no ==).
+void expect_same_session(const Session& back, const Session& s) {
+  EXPECT_EQ(back.id, s.id);
+  EXPECT_EQ(back.number, s.number);
+  EXPECT_EQ(back.label, s.label);
+  EXPECT_EQ(back.collecting, s.collecting);
+  EXPECT_EQ(back.started_at, s.started_at);
+  EXPECT_EQ(back.stopped_at, s.stopped_at);
+  EXPECT_EQ(back.stop_reason, s.stop_reason);
+  EXPECT_EQ(back.max_samples, s.max_samples);
+  EXPECT_EQ(back.duration_s, s.duration_s);
+  EXPECT_EQ(back.auto_stop_coverage, s.auto_stop_coverage);
+  EXPECT_EQ(back.rate_hz, s.rate_hz);
+  EXPECT_EQ(back.bridge, s.bridge);
+  EXPECT_EQ(back.chip, s.chip);
+  EXPECT_EQ(back.chip_source, s.chip_source);
+  EXPECT_EQ(back.units, s.units);
+  EXPECT_EQ(back.sample_count, s.sample_count);
+  EXPECT_EQ(back.hit, s.hit);
+  EXPECT_EQ(back.regions_hit, s.regions_hit);
+}
+
+}  // namespace
+
+// session.json's layout is Session's both ways: what to_file_json writes, from_json reads back
+// as the same session, for every stop reason and chip source, and with every optional unset.
+TEST(Session, FromJsonReadsBackEveryFieldToFileJsonWrote) {
+  Session s;
+  s.id = "20260101-100000-7";
+  s.number = 7;
+  s.started_at = *parse_utc_iso8601("2026-01-01T10:00:05Z");  // later than the id says
+  s.stopped_at = *parse_utc_iso8601("2026-01-01T10:01:00Z");
+  s.label = "rig 3";
+  s.max_samples = 5000;
+  s.duration_s = 60.5;
+  s.auto_stop_coverage = 0.9;
+  s.rate_hz = 74.25;
+  s.bridge = {{"path", "/dev/ttyUSB0"}, {"kind", "usb"}, {"usb", nullptr}};
+  s.chip = "qmc5883l";
+  s.units = "gauss";
+  s.sample_count = 1234;
+  for (std::size_t i = 0; i < s.hit.size(); i += 3) s.hit[i] = true;
+  s.regions_hit = static_cast<int>(std::count(s.hit.begin(), s.hit.end(), true));
+  for (const auto& reason : kStopReasonNames) {
+    for (const auto& source : magcal::kChipSourceNames) {
+      SCOPED_TRACE(std::string(reason.name) + ", " + source.name);
+      s.stop_reason = reason.value;
+      s.chip_source = source.value;
+      const nlohmann::json saved = s.to_file_json();
+      const SessionFromJson read = Session::from_json(nlohmann::json::parse(saved.dump(2)));
+      ASSERT_TRUE(read.session) << read.error;
+      EXPECT_TRUE(read.ignored.empty());
+      expect_same_session(*read.session, s);
+      EXPECT_EQ(read.session->to_file_json(), saved);
+    }
+  }
+  Session bare;  // collecting, nothing optional set, no chip
+  bare.id = "20260101-100000-8";
+  bare.number = 8;
+  bare.started_at = *parse_utc_iso8601("2026-01-01T10:00:00Z");
+  bare.collecting = true;
+  const SessionFromJson read = Session::from_json(bare.to_file_json());
+  ASSERT_TRUE(read.session) << read.error;
+  expect_same_session(*read.session, bare);
+  EXPECT_FALSE(read.session->chip_source.has_value());
+}
+
+// The files older magcalds wrote load as they did: their chip_source by the format they were
+// written in, and what they lack (the start time, a coverage of another size) from the id and
+// as empty.
+TEST(Session, FromJsonReadsTheOlderFormatsTheLoaderAccepts) {
+  const std::string id = "20261201-120000-1";
+  for (const auto& c : magcal::testing::old_chip_source_cases()) {
+    SCOPED_TRACE(c.saved);
+    const SessionFromJson read = Session::from_json(
+        nlohmann::json::parse(R"({"id": ")" + id + R"(", )" +
+                              magcal::testing::old_writer_session_keys() + c.saved + "}"));
+    ASSERT_TRUE(read.session) << read.error;
+    ASSERT_TRUE(read.session->chip_source);
+    EXPECT_STREQ(to_string(*read.session->chip_source), c.shown);
+    EXPECT_EQ(read.session->stop_reason, StopReason::requested);
+    EXPECT_EQ(read.session->sample_count, 600u);
+    EXPECT_EQ(read.session->units, "uT");
+    EXPECT_TRUE(read.session->bridge.is_null());
+  }
+  // The first writer: no chip, no unit, no limits, a start time that is not one, a coverage of
+  // 26 regions.
+  const SessionFromJson first = Session::from_json(nlohmann::json::parse(
+      R"({"id": ")" + id + R"(", "state": "stopped", "samples": 2, "started_at": "yesterday",
+          "coverage": {"hit": "11111111111111111111111111"}})"));
+  ASSERT_TRUE(first.session) << first.error;
+  EXPECT_EQ(first.session->started_at, parse_session_id(id)->started);
+  EXPECT_EQ(first.session->number, 1u);
+  EXPECT_TRUE(first.session->chip.empty());
+  EXPECT_FALSE(first.session->chip_source);
+  EXPECT_FALSE(first.session->max_samples);
+  EXPECT_EQ(first.session->regions_hit, 0);
+  EXPECT_FALSE(first.session->collecting);
+  // A state of no row is taken for collecting (recovered at load) and said.
+  const SessionFromJson odd =
+      Session::from_json(nlohmann::json::parse(R"({"id": ")" + id + R"(", "state": "paused"})"));
+  ASSERT_TRUE(odd.session);
+  EXPECT_TRUE(odd.session->collecting);
+  ASSERT_EQ(odd.ignored.size(), 1u);
+  EXPECT_NE(odd.ignored[0].find("paused"), std::string::npos);
+  // No session: a reason, never a half-read one.
+  for (const char* text : {R"([1, 2])", R"({"id": "x", "state": "stopped"})",
+                           R"({"id": "20261201-120000-1", "state": 3})"}) {
+    const SessionFromJson none = Session::from_json(nlohmann::json::parse(text));
+    EXPECT_FALSE(none.session) << text;
+    EXPECT_FALSE(none.error.empty()) << text;
+  }
 }

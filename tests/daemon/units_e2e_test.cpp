@@ -18,6 +18,7 @@
 #include "magcal/fit/fit.hpp"
 #include "magcal/sim/simulator.hpp"
 #include "magcal/units.hpp"
+#include "old_session_files.hpp"
 #include "process_run.hpp"
 #include "sim_bridge.hpp"
 #include "text_files.hpp"
@@ -548,18 +549,6 @@ std::string sphere_rows_ut(int count) {
   return text;
 }
 
-// session.json's members after its id as the writer before the three-way chip source wrote
-// them, for a stopped session of 600 samples in µT of an hmc5883l.
-std::string old_session_keys() {
-  return R"("label": null, "state": "stopped", "started_at": "2026-12-01T12:00:00Z",
-         "stopped_at": "2026-12-01T12:01:00Z", "samples": 600, "rate_hz": 10.0,
-         "stop_reason": "requested", "coverage": {"fraction": 0.0, "regions_total": 100,
-         "regions_hit": 0, "hit": ")" +
-         std::string(100, '0') + R"("}, "has_result": false, "max_samples": 5000000,
-         "duration_s": null, "auto_stop_coverage": null, "bridge": null, "chip": "hmc5883l",
-         "units": "uT")";
-}
-
 }  // namespace
 
 // Before "default" existed magcald wrote "configured" for its default chip too, and before that
@@ -569,21 +558,8 @@ std::string old_session_keys() {
 // result_acceptance, a later key) keeps its exact value; "device" and "default" were always
 // exact. The first case is session.json as the writer before the three-way value wrote it.
 TEST(DaemonUnits, AnOldSessionsConfiguredChipReadsAsMaybeTheDefault) {
-  const std::string old_keys = old_session_keys();
-  const struct {
-    std::string saved;  // session.json's members after id and the old writer's keys
-    const char* shown;  // /sessions/<id>'s chip_source, after loading it
-  } cases[] = {
-      {R"(, "chip_source": "configured", "format_version": 1)", "unrecorded"},
-      {R"(, "format_version": 1)", "unrecorded"},
-      {R"(, "chip_source": "configured", "result_acceptance": null, "format_version": 1)",
-       "configured"},
-      {R"(, "chip_source": "configured", "result_acceptance": null, "format_version": 2)",
-       "configured"},
-      {R"(, "chip_source": "default", "format_version": 1)", "default"},
-      {R"(, "chip_source": "device", "format_version": 1)", "device"},
-  };
-  for (const auto& c : cases) {
+  const std::string old_keys = magcal::testing::old_writer_session_keys();
+  for (const auto& c : magcal::testing::old_chip_source_cases()) {
     SCOPED_TRACE(c.saved);
     TempDir state("magcal-units-old-chip");
     const std::string id = "20261201-120000-1";
@@ -672,8 +648,8 @@ TEST(DaemonUnits, AnOldWritersStoredFitIsServedWithItsSessionsChipSource) {
     const std::string id = "20261201-120000-1";
     const auto dir = state.path() / "sessions" / id;
     std::filesystem::create_directories(dir);
-    const std::string session_json =
-        R"({"id": ")" + id + R"(", )" + old_session_keys() + c.saved + "}\n";
+    const std::string session_json = R"({"id": ")" + id + R"(", )" +
+                                     magcal::testing::old_writer_session_keys() + c.saved + "}\n";
     write_text(dir / "session.json", session_json);
     write_text(dir / "samples.csv", "x_uT,y_uT,z_uT\n" + sphere_rows_ut(600));
     PtyPair pty;  // a device that sends nothing
