@@ -159,9 +159,7 @@ std::optional<SessionStore::SyncJob> SessionStore::take_sync_job_locked(Stored& 
     }
   }
   if (s.version != s.saved_version || job.open_files || job.rewrite) {
-    json saved = s.to_json();
-    saved["format_version"] = StateDir::kSessionFormat;
-    job.session_file = saved.dump(2) + "\n";
+    job.session_file = s.to_file_json().dump(2) + "\n";
     job.version = s.version;
   }
   if (!s.log_broken) job.bytes = std::move(s.pending);
@@ -263,12 +261,12 @@ void SessionStore::record_sync_job_locked(SyncJob& job) {
   }
 }
 
-void SessionStore::stop_locked(Stored& s, const std::string& reason) {
+void SessionStore::stop_locked(Stored& s, StopReason reason) {
   s.stop(reason, SystemClock::now(), Clock::now());
   s.close_log = true;  // sync() closes samples.csv once the rest is written
   changed_locked(s);
-  log::info("session " + s.id + " stopped (" + reason + "), " + std::to_string(s.sample_count) +
-            " samples");
+  log::info("session " + s.id + " stopped (" + to_string(reason) + "), " +
+            std::to_string(s.sample_count) + " samples");
 }
 
 void SessionStore::add_samples(const std::vector<protocol::Sample>& samples, protocol::Units units,
@@ -297,7 +295,7 @@ void SessionStore::add_samples_locked(Stored& s, const std::vector<protocol::Sam
       log::error("session " + s.id + ": samples in " + unit + " arrived after " +
                  std::to_string(s.sample_count) + " in " + s.units +
                  "; stopped so they are not mixed");
-      stop_locked(s, "units_changed");
+      stop_locked(s, StopReason::units_changed);
       return;
     }
     // Started before the format was known (--format auto hands on --units until the first
@@ -369,10 +367,10 @@ std::optional<json> SessionStore::start_locked(const StartRequest& request) {
   s->number = next_session_number_++;
   s->started_at = SystemClock::now();
   s->started_steady = Clock::now();
-  s->id = format_utc(s->started_at, "%Y%m%d-%H%M%S") + "-" + std::to_string(s->number);
+  s->id = session_id(s->started_at, s->number);
   while (find_locked(s->id) != nullptr) {  // a dir of that name already exists (made by hand)
     s->number = next_session_number_++;
-    s->id = format_utc(s->started_at, "%Y%m%d-%H%M%S") + "-" + std::to_string(s->number);
+    s->id = session_id(s->started_at, s->number);
   }
   s->label = request.label;
   // Memory is the bound: every session has a sample limit, the default unless asked otherwise.
@@ -396,7 +394,7 @@ std::optional<json> SessionStore::stop() {
     std::lock_guard lock(mutex_);
     Stored* s = current_locked();
     if (s == nullptr || !s->collecting) return std::nullopt;
-    stop_locked(*s, "requested");
+    stop_locked(*s, StopReason::requested);
     session = s->to_json();
   }
   sync();  // its samples and session.json on disk before the reply
@@ -669,19 +667,18 @@ bool SessionStore::store_document(const std::string& session_id, const char* fil
   return true;
 }
 
-std::string SessionStore::state_locked() const {
-  if (sessions_.empty()) return "idle";
-  return sessions_.back()->collecting ? "collecting" : "stopped";
+SessionState SessionStore::state_locked() const {
+  return sessions_.empty() ? SessionState::idle : sessions_.back()->state();
 }
 
-std::string SessionStore::state() {
+SessionState SessionStore::state() {
   std::lock_guard lock(mutex_);
   return state_locked();
 }
 
 json SessionStore::status_json() {
   std::lock_guard lock(mutex_);
-  return {{"state", state_locked()},
+  return {{"state", to_string(state_locked())},
           {"session", sessions_.empty() ? json(nullptr) : sessions_.back()->to_json()},
           {"storage", storage_json_locked()},
           {"latest_result", latest_result_summary_locked()}};
