@@ -407,7 +407,16 @@ TEST_F(StorageFaults, SessionDirDeletedMidCollectionIsRewrittenAndSurvivesAResta
   // On disk (not only in memory) before the directory goes.
   ASSERT_TRUE(wait_until(
       [&] { return parse_samples_csv(read_text(session_dir / "samples.csv")).size() == 300; }, 5s));
-  fs::remove_all(session_dir);
+  // As `rm -rf` run again until it is gone: a file the daemon writes there meanwhile can make one
+  // pass fail with "Directory not empty".
+  std::error_code removed;
+  ASSERT_TRUE(wait_until(
+      [&] {
+        fs::remove_all(session_dir, removed);
+        return !removed;
+      },
+      10s))
+      << removed.message();
   bridge.send(pty, 200);
   json storage;
   ASSERT_TRUE(wait_until(
