@@ -10,7 +10,6 @@
 #include <cstdio>
 #include <cstring>
 #include <exception>
-#include <functional>
 #include <iostream>
 #include <optional>
 #include <thread>
@@ -184,6 +183,193 @@ void reload(const std::vector<std::string>& args, const Options& started, Option
               (token ? "; token re-read" : ""));
 }
 
+// Whether the state dir may be used: a second daemon must not rewrite the first one's live
+// session, so a dir another process or user holds is refused (and logged).
+bool state_dir_usable(const StateDirGuard& guard) {
+  if (guard.outcome() == StateDirGuard::Outcome::in_use ||
+      guard.outcome() == StateDirGuard::Outcome::refused) {
+    log::error(guard.message());
+    return false;
+  }
+  if (guard.outcome() == StateDirGuard::Outcome::unavailable)
+    log::warning("state dir not locked: " + guard.message());
+  return true;
+}
+
+// The device as the options name it; start_simulator() points it at the simulator's pty.
+DeviceConfig device_config_of(const Options& options) {
+  DeviceConfig config;
+  config.display_path = options.device;
+  config.path = options.device;
+  config.baud = options.baud;
+  config.format = options.format;
+  config.chip = options.chip;
+  config.chip_source = options.chip_source;
+  config.units = options.units;
+  config.input_units = options.input_units;
+  config.reconnect_max = options.reconnect_max;
+  config.stale_after = options.stale_after;
+  return config;
+}
+
+// Opens the simulated bridge `--device sim:...` describes into `sim` and points `config` at its
+// pty, with the simulator's chip; under --format auto `known_format` becomes the simulator's.
+// Returns the exit code when it cannot.
+std::optional<int> start_simulator(asio::io_context& io, const Options& options,
+                                   std::optional<SimBridge>& sim, DeviceConfig& config,
+                                   magcal::protocol::Format& known_format) {
+  magcal::sim::SimSpec spec;
+  try {
+    // --chip is the simulated chip unless the spec names one, so /status, identify and the
+    // frames name one chip.
+    spec = magcal::sim::parse_sim_spec(options.device, options.chip);
+  } catch (const std::invalid_argument& error) {
+    log::error(std::string("--device ") + options.device + ": " + error.what());
+    return kExitUsage;
+  }
+  try {
+    sim.emplace(io, spec.options);
+  } catch (const std::exception& error) {
+    log::error(error.what());
+    return kExitFailure;
+  }
+  config.path = sim->slave_path();
+  config.chip = spec.options.chip;
+  // A spec naming the chip is the operator's word, as --chip is.
+  if (spec.names_chip) config.chip_source = magcal::ChipSource::configured;
+  if (known_format == magcal::protocol::Format::automatic) known_format = spec.options.format;
+  char rate[32];
+  std::snprintf(rate, sizeof rate, "%g", spec.options.rate_hz);
+  log::info("simulated bridge on " + sim->slave_path() + " at " + rate + " Hz");
+  return std::nullopt;
+}
+
+// The rule `magcal decode` refuses by, for the format the stream is known to carry before a
+// byte is read; an auto-detected stream meets it at its first sample. False (and the reason
+// logged) when refused.
+bool units_usable(const Options& options, const DeviceConfig& config,
+                  magcal::protocol::Format known_format) {
+  if (auto refusal = magcal::protocol::units_refusal(decoder_options(config), known_format)) {
+    log::error("--device " + options.device + ": " + *refusal);
+    return false;
+  }
+  return true;
+}
+
+magcal::web::ServerOptions server_options_of(const Options& options,
+                                             const std::optional<std::string>& token) {
+  magcal::web::ServerOptions server_options;
+  server_options.host = options.listen_host;
+  server_options.port = options.listen_port;
+  server_options.token = token;
+  // The HTTP layer's lines obey --log-level like ours (its priorities are syslog's, as ours).
+  server_options.log = [](int priority, const std::string& line) {
+    log::write(static_cast<LogLevel>(std::clamp(priority, 3, 7)), "http: " + line);
+  };
+  return server_options;
+}
+
+// Creates the server into `server` and binds its port, logging where it listens. Returns the exit
+// code when it cannot: a bad --listen is usage, a port taken a runtime failure.
+std::optional<int> bind_http(std::optional<magcal::web::HttpServer>& server, DaemonService& service,
+                             const Options& options, const std::optional<std::string>& token) {
+  int port = 0;
+  try {
+    server.emplace(service, server_options_of(options, token));
+    port = server->bind();
+  } catch (const std::invalid_argument& error) {
+    log::error(std::string("--listen: ") + error.what());
+    return kExitUsage;
+  } catch (const std::exception& error) {
+    log::error(error.what());  // says "cannot listen on HOST:PORT: why" itself
+    return kExitFailure;
+  }
+  const bool ipv6 = options.listen_host.find(':') != std::string::npos;
+  log::notice("listening on http://" +
+              (ipv6 ? "[" + options.listen_host + "]" : options.listen_host) + ":" +
+              std::to_string(port));
+  return std::nullopt;
+}
+
+// Whether the HTTP thread's serving ended, and whether on its own.
+struct HttpFlags {
+  std::atomic<bool> stop_requested{false};
+  std::atomic<bool> failed{false};
+};
+
+std::thread start_http_thread(magcal::web::HttpServer& server, asio::io_context& io,
+                              HttpFlags& flags) {
+  return std::thread([&server, &io, &flags] {
+    try {
+      server.serve();
+    } catch (const std::exception& error) {
+      log::error(std::string("HTTP server failed: ") + error.what());
+    }
+    // Serving ended on its own (not by stop()): without HTTP the daemon is useless, so it exits
+    // with a failure and systemd's Restart=on-failure brings it back.
+    if (!flags.stop_requested) {
+      flags.failed = true;
+      asio::post(io, [&io] { io.stop(); });
+    }
+  });
+}
+
+// What the signal handlers act on, all owned by run() and outliving the event loop.
+struct Running {
+  asio::io_context& io;
+  SessionStore& store;
+  DeviceReader& device;
+  std::optional<SimBridge>& sim;
+  Housekeeping& housekeeping;
+  std::optional<magcal::web::HttpServer>& server;
+  DaemonService& service;
+  ResultHook& hook;
+  HttpFlags& http;
+};
+
+// SIGTERM and SIGINT stop the daemon, flushing what was read.
+void install_stop_signals(asio::signal_set& signals, Running& running) {
+  signals.async_wait([&running](const boost::system::error_code& error, int signal_number) {
+    if (error) return;
+    log::notice(std::string("received ") + (signal_number == SIGTERM ? "SIGTERM" : "SIGINT") +
+                "; stopping");
+    running.http.stop_requested = true;
+    sd_notify("STOPPING=1");
+    // Stop reading first, so what is flushed is final; it also ends the commands queued for this
+    // thread, whose HTTP workers server->stop() waits for.
+    running.device.stop();
+    if (running.sim) running.sim->stop();
+    running.housekeeping.stop();
+    running.store.flush();
+    running.server->stop();  // finishes in-flight requests
+    running.io.stop();
+  });
+}
+
+// SIGHUP reloads; the signals a user may send by mistake are noted and change nothing (their
+// default action would end the daemon without a flush). Waits again after each one.
+void install_reload_signals(asio::signal_set& signals, Running& running,
+                            const std::vector<std::string>& args, const Options& started,
+                            Options& last_read) {
+  signals.async_wait([&signals, &running, &args, &started, &last_read](
+                         const boost::system::error_code& error, int signal_number) {
+    if (error) return;
+    if (signal_number == SIGHUP) {
+      sd_notify("RELOADING=1");
+      try {
+        reload(args, started, last_read, running.server, running.service, running.hook);
+      } catch (const std::exception& failure) {
+        log::error(std::string("reload failed, nothing changed: ") + failure.what());
+      }
+      sd_notify("READY=1\nSTATUS=" + status_line(running.device, running.store));
+    } else {
+      log::notice(std::string("received ") + sigabbrev_np(signal_number) +
+                  "; ignored (SIGTERM stops, SIGHUP reloads)");
+    }
+    install_reload_signals(signals, running, args, started, last_read);
+  });
+}
+
 int run(const Options& options, const std::vector<std::string>& args) {
   log::set_level(options.log_level);
   std::optional<std::string> token;
@@ -195,76 +381,20 @@ int run(const Options& options, const std::vector<std::string>& args) {
 
   // Before load(): a second daemon must not rewrite the first one's live session.
   const StateDirGuard guard(options.state_dir);
-  if (guard.outcome() == StateDirGuard::Outcome::in_use ||
-      guard.outcome() == StateDirGuard::Outcome::refused) {
-    log::error(guard.message());
-    return kExitFailure;
-  }
-  if (guard.outcome() == StateDirGuard::Outcome::unavailable)
-    log::warning("state dir not locked: " + guard.message());
+  if (!state_dir_usable(guard)) return kExitFailure;
 
   asio::io_context io(1);
   SessionStore store(options.state_dir);
   store.load();
 
   std::optional<SimBridge> sim;
-  DeviceConfig device_config;
-  device_config.display_path = options.device;
-  device_config.path = options.device;
-  device_config.baud = options.baud;
-  device_config.format = options.format;
-  device_config.chip = options.chip;
-  device_config.chip_source = options.chip_source;
-  device_config.units = options.units;
-  device_config.input_units = options.input_units;
-  device_config.reconnect_max = options.reconnect_max;
-  device_config.stale_after = options.stale_after;
-  // The format the stream is known to carry before a byte is read: --format's, or the
-  // simulator's own under auto.
+  DeviceConfig device_config = device_config_of(options);
   magcal::protocol::Format known_format = options.format;
   if (is_sim(options.device)) {
-    magcal::sim::SimOptions sim_options;
-    bool spec_names_chip = false;
-    try {
-      // --chip is the simulated chip unless the spec names one (its later key wins), so
-      // /status, identify and the frames name one chip.
-      const std::string keys = options.device.size() > 4 ? options.device.substr(4) : "";
-      const auto with_chip = [&](magcal::protocol::Chip chip) {
-        return magcal::sim::parse_sim_spec(std::string("chip=") +
-                                           magcal::protocol::to_string(chip) + "," + keys);
-      };
-      sim_options = with_chip(options.chip);
-      // The spec names its chip when another --chip gives the same one.
-      const auto other = options.chip == magcal::protocol::Chip::hmc5883l
-                             ? magcal::protocol::Chip::qmc5883l
-                             : magcal::protocol::Chip::hmc5883l;
-      spec_names_chip = with_chip(other).chip == sim_options.chip;
-    } catch (const std::invalid_argument& error) {
-      log::error(std::string("--device ") + options.device + ": " + error.what());
-      return kExitUsage;
-    }
-    try {
-      sim.emplace(io, sim_options);
-    } catch (const std::exception& error) {
-      log::error(error.what());
-      return kExitFailure;
-    }
-    device_config.path = sim->slave_path();
-    device_config.chip = sim_options.chip;
-    // A spec naming the chip is the operator's word, as --chip is.
-    if (spec_names_chip) device_config.chip_source = magcal::ChipSource::configured;
-    if (known_format == magcal::protocol::Format::automatic) known_format = sim_options.format;
-    char rate[32];
-    std::snprintf(rate, sizeof rate, "%g", sim_options.rate_hz);
-    log::info("simulated bridge on " + sim->slave_path() + " at " + rate + " Hz");
+    if (auto failed = start_simulator(io, options, sim, device_config, known_format))
+      return *failed;
   }
-
-  // The rule `magcal decode` refuses by; an auto-detected stream meets it at its first sample.
-  if (auto refusal =
-          magcal::protocol::units_refusal(decoder_options(device_config), known_format)) {
-    log::error("--device " + options.device + ": " + *refusal);
-    return kExitUsage;
-  }
+  if (!units_usable(options, device_config, known_format)) return kExitUsage;
   DeviceReader device(io, device_config, store);
   device.start();
   if (sim) sim->start();
@@ -282,103 +412,35 @@ int run(const Options& options, const std::vector<std::string>& args) {
   service.set_acceptance(options.acceptance);
   service.set_live_fit(&live_fit);
   service.set_result_hook(&hook);
-  magcal::web::ServerOptions server_options;
-  server_options.host = options.listen_host;
-  server_options.port = options.listen_port;
-  server_options.token = token;
-  // The HTTP layer's lines obey --log-level like ours (its priorities are syslog's, as ours).
-  server_options.log = [](int priority, const std::string& line) {
-    log::write(static_cast<LogLevel>(std::clamp(priority, 3, 7)), "http: " + line);
-  };
   std::optional<magcal::web::HttpServer> server;
-  int port = 0;
-  try {
-    server.emplace(service, server_options);
-    port = server->bind();
-  } catch (const std::invalid_argument& error) {
-    log::error(std::string("--listen: ") + error.what());
-    return kExitUsage;
-  } catch (const std::exception& error) {
-    log::error(error.what());  // says "cannot listen on HOST:PORT: why" itself
-    return kExitFailure;
-  }
-  const bool ipv6 = options.listen_host.find(':') != std::string::npos;
-  log::notice("listening on http://" +
-              (ipv6 ? "[" + options.listen_host + "]" : options.listen_host) + ":" +
-              std::to_string(port));
-  std::atomic<bool> stop_requested{false};
-  std::atomic<bool> http_failed{false};
-  std::thread http_thread([&] {
-    try {
-      server->serve();
-    } catch (const std::exception& error) {
-      log::error(std::string("HTTP server failed: ") + error.what());
-    }
-    // Serving ended on its own (not by stop()): without HTTP the daemon is useless, so it exits
-    // with a failure and systemd's Restart=on-failure brings it back.
-    if (!stop_requested) {
-      http_failed = true;
-      asio::post(io, [&io] { io.stop(); });
-    }
-  });
+  if (auto failed = bind_http(server, service, options, token)) return *failed;
+  HttpFlags http;
+  std::thread http_thread = start_http_thread(*server, io, http);
 
   Housekeeping housekeeping(io, store, device);
   housekeeping.start();
-  asio::signal_set signals(io, SIGTERM, SIGINT);
-  int exit_code = 0;
-  signals.async_wait([&](const boost::system::error_code& error, int signal_number) {
-    if (error) return;
-    log::notice(std::string("received ") + (signal_number == SIGTERM ? "SIGTERM" : "SIGINT") +
-                "; stopping");
-    stop_requested = true;
-    sd_notify("STOPPING=1");
-    // Stop reading first, so what is flushed is final; it also ends the commands queued for this
-    // thread, whose HTTP workers server->stop() waits for.
-    device.stop();
-    if (sim) sim->stop();
-    housekeeping.stop();
-    store.flush();
-    server->stop();  // finishes in-flight requests
-    io.stop();
-  });
-  // SIGHUP reloads; the signals a user may send by mistake are noted and change nothing (their
-  // default action would end the daemon without a flush).
+  Running running{io, store, device, sim, housekeeping, server, service, hook, http};
+  asio::signal_set stop_signals(io, SIGTERM, SIGINT);
+  install_stop_signals(stop_signals, running);
   Options last_read = options;  // what the last reload applied
   asio::signal_set reload_signals(io);
   for (const int signal_number : {SIGHUP, SIGUSR1, SIGUSR2, SIGALRM})
     reload_signals.add(signal_number);
-  std::function<void()> wait_reload = [&] {
-    reload_signals.async_wait([&](const boost::system::error_code& error, int signal_number) {
-      if (error) return;
-      if (signal_number == SIGHUP) {
-        sd_notify("RELOADING=1");
-        try {
-          reload(args, options, last_read, server, service, hook);
-        } catch (const std::exception& failure) {
-          log::error(std::string("reload failed, nothing changed: ") + failure.what());
-        }
-        sd_notify("READY=1\nSTATUS=" + status_line(device, store));
-      } else {
-        log::notice(std::string("received ") + sigabbrev_np(signal_number) +
-                    "; ignored (SIGTERM stops, SIGHUP reloads)");
-      }
-      wait_reload();
-    });
-  };
-  wait_reload();
+  install_reload_signals(reload_signals, running, args, options, last_read);
   sd_notify("READY=1\nSTATUS=" + status_line(device, store));
 
+  int exit_code = 0;
   try {
     io.run();
   } catch (const std::exception& error) {
     log::error(std::string("event loop failed: ") + error.what());
     exit_code = kExitFailure;
   }
-  stop_requested = true;
+  http.stop_requested = true;
   server->stop();  // no-op after the signal path; otherwise ends serving before the join
   http_thread.join();
   store.flush();
-  if (http_failed) exit_code = kExitFailure;
+  if (http.failed) exit_code = kExitFailure;
   log::info("stopped");
   return exit_code;
 }

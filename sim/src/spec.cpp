@@ -223,6 +223,7 @@ const std::vector<cli::Option<SimSettings>>& sim_option_table() {
          const auto chip = protocol::parse_chip(v);
          if (!chip) fail("is not one of " + protocol::chip_names());
          s.options.chip = *chip;
+         s.chip_named = true;
        }},
       {{"gain", "CODE",
         chip_defaults_text([](const ChipDefaults& d) { return double(d.gain_code); }),
@@ -332,17 +333,22 @@ Faults parse_faults(const std::string& spec) {
   return settings.options.faults;
 }
 
-SimOptions parse_sim_spec(const std::string& spec_text) {
+SimSpec parse_sim_spec(const std::string& spec_text, protocol::Chip default_chip) {
   std::string_view spec = spec_text;
   if (spec == "sim") spec = {};
   if (spec.substr(0, 4) == "sim:") spec.remove_prefix(4);
   const char* what = "sim spec";
   SimSettings settings;
+  settings.options.chip = default_chip;  // before the keys, so the chip's defaults follow a key
   apply_pairs(spec, what, /*faults_only=*/false, settings);
   try {
-    return finish(settings);
+    return {finish(settings), settings.chip_named};
   } catch (const std::invalid_argument& e) {
     throw std::invalid_argument(std::string(what) + ": " + e.what());
   }
+}
+
+SimOptions parse_sim_spec(const std::string& spec) {
+  return parse_sim_spec(spec, SimOptions{}.chip).options;
 }
 }  // namespace magcal::sim

@@ -21,6 +21,7 @@ struct SimSettings {
   std::optional<double> field_ut;
   std::optional<double> rate_hz;
   std::optional<std::uint8_t> gain_code;
+  bool chip_named = false;  // a `chip` key was given (the daemon's --chip yields to it)
 };
 
 const std::vector<cli::Option<SimSettings>>& sim_option_table();

@@ -106,6 +106,14 @@ void validate(const SimOptions& options);
 // std::invalid_argument with a clear message on a bad key or value.
 SimOptions parse_sim_spec(const std::string& spec);
 
+// A spec read with the chip it falls back to, saying whether it named one: the daemon's --chip
+// is the simulated chip unless the spec names another (a spec naming it is the operator's word).
+struct SimSpec {
+  SimOptions options;
+  bool names_chip = false;
+};
+SimSpec parse_sim_spec(const std::string& spec, protocol::Chip default_chip);
+
 // What one emitted frame carried.
 struct EmittedFrame {
   double x = 0, y = 0, z = 0;  // the reading (device axes, counts; motioncal: its 0.1 uT integers)
