@@ -16,6 +16,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <string_view>
+#include <variant>
 
 #include "log.hpp"
 #include "storage.hpp"
@@ -75,6 +76,102 @@ struct HookOutput {
                             std::to_string(kOutputLogged) + " are)");
   }
 };
+
+}  // namespace
+
+// How a run ended: on its own, or ended by the worker and why.
+enum class HookEnd { exited, killed_at_timeout, killed_by_stop, lost };
+
+// One run as supervise() saw it: how it ended, waitpid's status, what it printed.
+struct HookRun {
+  HookEnd end = HookEnd::exited;
+  int status = 0;
+  HookOutput output;
+
+  bool delivered() const {
+    return end == HookEnd::exited && WIFEXITED(status) && WEXITSTATUS(status) == 0;
+  }
+};
+
+namespace {
+
+// A started hook: its pid (the leader of its own process group) and its output pipe's read end.
+struct SpawnedHook {
+  pid_t pid = -1;
+  int output_fd = -1;
+};
+
+// Starts `command` with `result_file` as its last argument, in a process group of its own, its
+// stdout and stderr into one pipe. The started hook, or why it could not start.
+std::variant<SpawnedHook, std::string> spawn_hook(const std::vector<std::string>& command,
+                                                  const std::filesystem::path& result_file) {
+  std::vector<std::string> args = command;
+  args.push_back(result_file.string());
+  std::vector<char*> argv;
+  for (std::string& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  int pipe_fds[2];
+  if (::pipe2(pipe_fds, O_CLOEXEC) != 0)
+    return "cannot make a pipe for " + command.front() + ": " + std::strerror(errno);
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_adddup2(&actions, pipe_fds[1], STDOUT_FILENO);
+  posix_spawn_file_actions_adddup2(&actions, pipe_fds[1], STDERR_FILENO);
+  posix_spawnattr_t attributes;
+  posix_spawnattr_init(&attributes);
+  // A group of its own, so the kill reaches what the hook started too (a shell's children).
+  posix_spawnattr_setpgroup(&attributes, 0);
+  // magcald ignores SIGPIPE; the hook's pipelines expect the default.
+  sigset_t defaults;
+  sigemptyset(&defaults);
+  sigaddset(&defaults, SIGPIPE);
+  posix_spawnattr_setsigdefault(&attributes, &defaults);
+  posix_spawnattr_setflags(&attributes, POSIX_SPAWN_SETPGROUP | POSIX_SPAWN_SETSIGDEF);
+  pid_t pid = -1;
+  const int error = posix_spawn(&pid, argv[0], &actions, &attributes, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  posix_spawnattr_destroy(&attributes);
+  ::close(pipe_fds[1]);
+  if (error) {
+    ::close(pipe_fds[0]);
+    return "cannot run " + command.front() + ": " + std::strerror(error);
+  }
+  return SpawnedHook{pid, pipe_fds[0]};
+}
+
+// Waits for the hook to exit, reading its output meanwhile, and kills its group at `timeout` or
+// once `stopping()` says magcald stops. Closes the output pipe.
+HookRun supervise(const SpawnedHook& hook, std::chrono::milliseconds timeout,
+                  const std::function<bool()>& stopping) {
+  ::fcntl(hook.output_fd, F_SETFL, O_NONBLOCK);
+  HookRun run;
+  bool output_open = true;
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  while (true) {
+    const pid_t done = waitpid(hook.pid, &run.status, WNOHANG);
+    if (done == hook.pid) break;
+    if (done < 0 && errno != EINTR) {
+      run.end = HookEnd::lost;  // nothing to kill: its pid may be another process's by now
+      break;
+    }
+    if (stopping()) run.end = HookEnd::killed_by_stop;
+    if (run.end == HookEnd::exited && std::chrono::steady_clock::now() >= deadline)
+      run.end = HookEnd::killed_at_timeout;
+    if (run.end != HookEnd::exited) {
+      ::kill(-hook.pid, SIGKILL);
+      waitpid(hook.pid, &run.status, 0);
+      break;
+    }
+    // Reading while it runs: a hook that prints more than the pipe holds would block forever.
+    struct pollfd ready = {hook.output_fd, POLLIN, 0};
+    ::poll(&ready, output_open ? 1 : 0, kPollMs);
+    if (output_open) output_open = run.output.read_from(hook.output_fd);
+  }
+  // What is left in the pipe; a child the hook left running may hold it open, so no waiting.
+  if (output_open) run.output.read_from(hook.output_fd);
+  ::close(hook.output_fd);
+  return run;
+}
 
 // The result_seq a run file is named for ("17.json" -> 17), or nullopt for any other name.
 std::optional<std::uint64_t> run_file_seq(const std::string& name) {
@@ -245,106 +342,55 @@ void ResultHook::run_once(const Run& run, const std::vector<std::string>& comman
 void ResultHook::spawn_and_wait(const std::filesystem::path& result_file,
                                 const std::vector<std::string>& command,
                                 std::chrono::milliseconds timeout) {
-  std::vector<std::string> args = command;
-  args.push_back(result_file.string());
-  std::vector<char*> argv;
-  for (std::string& a : args) argv.push_back(a.data());
-  argv.push_back(nullptr);
+  auto spawned = spawn_hook(command, result_file);
+  if (const auto* error = std::get_if<std::string>(&spawned)) {
+    log::warning("on_result: " + *error);
+    std::lock_guard lock(mutex_);
+    ++figures_.failures;
+    return;
+  }
+  const HookRun run =
+      supervise(std::get<SpawnedHook>(spawned), timeout, [this] { return stopping(); });
+  record_outcome(run, command.front(), result_file, timeout);
+}
+
+void ResultHook::record_outcome(const HookRun& run, const std::string& program,
+                                const std::filesystem::path& result_file,
+                                std::chrono::milliseconds timeout) {
+  run.output.write_to_log(run.delivered() ? LogLevel::info : LogLevel::warning, program);
   auto fail = [this](const std::string& message) {
     log::warning("on_result: " + message);
     std::lock_guard lock(mutex_);
     ++figures_.failures;
   };
-  int pipe_fds[2];
-  if (::pipe2(pipe_fds, O_CLOEXEC) != 0) {
-    fail("cannot make a pipe for " + command.front() + ": " + std::strerror(errno));
-    return;
-  }
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_adddup2(&actions, pipe_fds[1], STDOUT_FILENO);
-  posix_spawn_file_actions_adddup2(&actions, pipe_fds[1], STDERR_FILENO);
-  posix_spawnattr_t attributes;
-  posix_spawnattr_init(&attributes);
-  // A group of its own, so the kill reaches what the hook started too (a shell's children).
-  posix_spawnattr_setpgroup(&attributes, 0);
-  // magcald ignores SIGPIPE; the hook's pipelines expect the default.
-  sigset_t defaults;
-  sigemptyset(&defaults);
-  sigaddset(&defaults, SIGPIPE);
-  posix_spawnattr_setsigdefault(&attributes, &defaults);
-  posix_spawnattr_setflags(&attributes, POSIX_SPAWN_SETPGROUP | POSIX_SPAWN_SETSIGDEF);
-  pid_t pid = -1;
-  const int error = posix_spawn(&pid, argv[0], &actions, &attributes, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&actions);
-  posix_spawnattr_destroy(&attributes);
-  ::close(pipe_fds[1]);
-  const int output_fd = pipe_fds[0];
-  if (error) {
-    ::close(output_fd);
-    fail("cannot run " + command.front() + ": " + std::strerror(error));
-    return;
-  }
-  ::fcntl(output_fd, F_SETFL, O_NONBLOCK);
-  HookOutput output;
-  bool output_open = true;
-  // Why the worker ended the run, if it did.
-  enum class Killed { no, at_timeout, by_stop, lost };
-  Killed killed = Killed::no;
-  const auto deadline = std::chrono::steady_clock::now() + timeout;
-  int status = 0;
-  while (true) {
-    const pid_t done = waitpid(pid, &status, WNOHANG);
-    if (done == pid) break;
-    if (done < 0 && errno != EINTR) {
-      killed = Killed::lost;  // nothing to kill: its pid may be another process's by now
+  switch (run.end) {
+    case HookEnd::exited:
       break;
-    }
-    if (stopping()) killed = Killed::by_stop;
-    if (killed == Killed::no && std::chrono::steady_clock::now() >= deadline)
-      killed = Killed::at_timeout;
-    if (killed != Killed::no) {
-      ::kill(-pid, SIGKILL);
-      waitpid(pid, &status, 0);
-      break;
-    }
-    // Reading while it runs: a hook that prints more than the pipe holds would block forever.
-    struct pollfd ready = {output_fd, POLLIN, 0};
-    ::poll(&ready, output_open ? 1 : 0, kPollMs);
-    if (output_open) output_open = output.read_from(output_fd);
-  }
-  // What is left in the pipe; a child the hook left running may hold it open, so no waiting.
-  if (output_open) output.read_from(output_fd);
-  ::close(output_fd);
-  const bool delivered = killed == Killed::no && WIFEXITED(status) && WEXITSTATUS(status) == 0;
-  output.write_to_log(delivered ? LogLevel::info : LogLevel::warning, command.front());
-  switch (killed) {
-    case Killed::no:
-      break;
-    case Killed::lost:
-      fail("lost track of " + command.front() + " for " + result_file.string());
+    case HookEnd::lost:
+      fail("lost track of " + program + " for " + result_file.string());
       return;
-    case Killed::by_stop: {
-      log::warning("on_result: " + command.front() + " killed by the stop of magcald for " +
+    case HookEnd::killed_by_stop: {
+      log::warning("on_result: " + program + " killed by the stop of magcald for " +
                    result_file.string() +
                    " (not retried; GET /results?since= serves the result while it is stored)");
       std::lock_guard lock(mutex_);
       ++figures_.unsent;
       return;
     }
-    case Killed::at_timeout: {
-      fail(command.front() + " killed after " + std::to_string(timeout.count()) +
+    case HookEnd::killed_at_timeout: {
+      fail(program + " killed after " + std::to_string(timeout.count()) +
            " ms (on_result_timeout) for " + result_file.string());
       std::lock_guard lock(mutex_);
       ++figures_.timeouts;
       return;
     }
   }
-  if (delivered) {
-    log::info("on_result: " + command.front() + " took " + result_file.string());
+  if (run.delivered()) {
+    log::info("on_result: " + program + " took " + result_file.string());
     return;
   }
-  fail(command.front() +
+  const int status = run.status;
+  fail(program +
        (WIFEXITED(status) ? " exited with status " + std::to_string(WEXITSTATUS(status))
                           : " died by signal " + std::to_string(WTERMSIG(status))) +
        " for " + result_file.string());

@@ -37,6 +37,8 @@ struct ResultHookFigures {
 void clear_stale_hook_runs(const std::filesystem::path& state_dir,
                            const std::function<bool(std::uint64_t)>& result_stored);
 
+struct HookRun;  // how one run ended (result_hook.cpp)
+
 class ResultHook {
  public:
   // `command`: the program and its arguments (split on whitespace by the caller's config),
@@ -71,6 +73,9 @@ class ResultHook {
   // stop.
   void spawn_and_wait(const std::filesystem::path& result_file,
                       const std::vector<std::string>& command, std::chrono::milliseconds timeout);
+  // Logs how the run of `program` ended and counts it in figures_.
+  void record_outcome(const HookRun& run, const std::string& program,
+                      const std::filesystem::path& result_file, std::chrono::milliseconds timeout);
 
   std::vector<std::string> command_;   // under mutex_
   std::chrono::milliseconds timeout_;  // under mutex_
