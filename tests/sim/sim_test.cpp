@@ -375,6 +375,21 @@ TEST(SimOptionTable, EachChipStartsAtARateAndRangeItHas) {
   EXPECT_EQ(parse_sim_spec("chip=qmc5883l,chip=hmc5883l").rate_hz, 75);
 }
 
+TEST(SimOptionTable, TheSpecSaysWhetherItNamedTheChipElseTheGivenOneIsSimulated) {
+  // The daemon's --chip is the fallback; a spec naming a chip (even the same one) is the
+  // operator's word, so magcald records its chip as configured.
+  const SimSpec fallback = parse_sim_spec("sim:rate=10", protocol::Chip::qmc5883l);
+  EXPECT_FALSE(fallback.names_chip);
+  EXPECT_EQ(fallback.options.chip, protocol::Chip::qmc5883l);
+  EXPECT_EQ(fallback.options.gain_code, 0);  // the fallback chip's own default range
+  const SimSpec named = parse_sim_spec("sim:chip=hmc5883l", protocol::Chip::qmc5883l);
+  EXPECT_TRUE(named.names_chip);
+  EXPECT_EQ(named.options.chip, protocol::Chip::hmc5883l);
+  EXPECT_EQ(named.options.rate_hz, 75);
+  EXPECT_TRUE(parse_sim_spec("chip=qmc5883l", protocol::Chip::qmc5883l).names_chip);
+  EXPECT_FALSE(parse_sim_spec("sim", protocol::Chip::hmc5883l).names_chip);
+}
+
 TEST(SimOptionTable, TheSpecTakesEveryRowOfTheTable) {
   // One value per row that differs from the default; each key of the table works in a spec.
   const std::map<std::string, std::string> values = {{"format", "ascii"},
