@@ -80,12 +80,7 @@ constexpr double kReducedNoiseRatio = 1.05;
 // while a bias of 3 stddevs is caught.
 constexpr double kNestedZ = 3.0;
 
-// A number with `decimals` digits after the point, for messages.
-std::string fixed(double value, int decimals) {
-  char buffer[64];
-  std::snprintf(buffer, sizeof buffer, "%.*f", decimals, value);
-  return buffer;
-}
+using detail::fixed;
 
 // x = (m - center) / scale: the moments of O(1) coordinates stay well conditioned.
 struct Scaling {
@@ -843,6 +838,18 @@ detail::VerdictFacts facts_of(const FitResult& r, double planarity, int replicat
   return f;
 }
 
+std::string fixed(double value, int decimals) {
+  char buffer[64];
+  std::snprintf(buffer, sizeof buffer, "%.*f", decimals, value);
+  return buffer;
+}
+
+std::optional<FitRefusal> check_target_field(const FitOptions& options) {
+  if (options.field && !(*options.field > 0 && std::isfinite(*options.field)))
+    return FitRefusal{RefusalCode::invalid_option, "the target field must be a positive number"};
+  return std::nullopt;
+}
+
 }  // namespace detail
 
 namespace {
@@ -1114,9 +1121,8 @@ FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const Fi
 
 FitOutcome fit_calibration(const SamplePasses& samples, const FitOptions& options) {
   FitOutcome outcome;
-  if (options.field && !(*options.field > 0 && std::isfinite(*options.field))) {
-    outcome.refusal =
-        FitRefusal{RefusalCode::invalid_option, "the target field must be a positive number"};
+  if (auto refusal = detail::check_target_field(options)) {
+    outcome.refusal = std::move(refusal);
     return outcome;
   }
   StartingMoments start;

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <optional>
+#include <string>
 #include <vector>
 
 #include <Eigen/Core>
@@ -58,5 +59,12 @@ double nested_limit();
 
 // No NaN or Inf anywhere in the result.
 bool result_is_finite(const FitResult& r);
+
+// A number with `decimals` digits after the point, for messages.
+std::string fixed(double value, int decimals);
+
+// The refusal of a target field (--field) that is not a positive finite number; nullopt when
+// it is one or none is given.
+std::optional<FitRefusal> check_target_field(const FitOptions& options);
 
 }  // namespace magcal::fit::detail

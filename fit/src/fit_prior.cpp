@@ -4,6 +4,7 @@
 // mapped back. The prior's own stddev is carried into b by its sensitivity.
 #include <algorithm>
 #include <cmath>
+#include <optional>
 #include <string>
 #include <utility>
 
@@ -87,51 +88,30 @@ Eigen::Vector3d prior_b_stddev(const std::vector<Eigen::Vector3d>& held,
   return variance.cwiseSqrt();
 }
 
-}  // namespace
-
-FitOutcome fit_with_prior(const std::vector<Eigen::Vector3d>& samples, const Prior& prior,
-                          const FitOptions& options) {
-  FitOutcome outcome;
-  if (options.field && !(*options.field > 0 && std::isfinite(*options.field))) {
-    outcome.refusal =
-        FitRefusal{RefusalCode::invalid_option, "the target field must be a positive number"};
-    return outcome;
-  }
-  if (auto refusal = check_prior(prior)) {
-    outcome.refusal = std::move(refusal);
-    return outcome;
-  }
-  if (auto refusal = detail::check_input(samples, Model::offset, options.reject_outliers)) {
-    outcome.refusal = std::move(refusal);
-    return outcome;
-  }
-  // y = L m lies on a sphere of radius s around L b when the prior's shape still holds.
-  const Eigen::Matrix3d L = prior.K / prior.target_field;
-  std::vector<Eigen::Vector3d> mapped(samples.size());
-  for (std::size_t i = 0; i < samples.size(); ++i) mapped[i] = L * samples[i];
+// The offset model's options for the sphere in the prior's mapped coordinates: no target field
+// and no units (the mapped samples are in the prior's calibrated units, 1 = unchanged).
+FitOptions sphere_options_of(const FitOptions& options) {
   FitOptions sphere_options = options;
   sphere_options.field.reset();
   sphere_options.units = FitOptions::Units::unknown;
   sphere_options.form = Form::symmetric;
-  FitRefusal refusal;
-  const auto sphere = detail::fit_single_model(mapped, Model::offset, sphere_options, refusal);
-  if (!sphere) {
-    outcome.refusal = refusal;
-    return outcome;
-  }
-  const FitResult& y = sphere->result;
-  const double scale = y.field_radius;  // s, in the prior's calibrated units (1 = unchanged)
-  const double target = options.field.value_or(1.0);
-  const Eigen::Matrix3d L_inverse = L.inverse();
+  return sphere_options;
+}
 
+// The calibration the sphere `y` fitted to L m means in input units: the prior's K scaled by
+// the sphere's radius, b mapped back. Stddevs, verification and verdict are not set.
+FitResult result_from_sphere(const FitResult& y, const Prior& prior, double target,
+                             std::size_t samples_total) {
+  const double scale = y.field_radius;  // s, in the prior's calibrated units (1 = unchanged)
+  const Eigen::Matrix3d L = prior.K / prior.target_field;
   FitResult r;
   r.model = Model::full;
   r.form = is_upper_triangular(prior.K) && !is_symmetric(prior.K) ? Form::upper : Form::symmetric;
   r.K = prior.K * (target / (prior.target_field * scale));
-  r.b = L_inverse * y.b;
+  r.b = L.inverse() * y.b;
   r.target_field = target;
   r.inlier = y.inlier;
-  r.samples_total = samples.size();
+  r.samples_total = samples_total;
   r.samples_used = y.samples_used;
   r.outliers = y.outliers;
   r.jackknife_groups = y.jackknife_groups;
@@ -140,9 +120,16 @@ FitOutcome fit_with_prior(const std::vector<Eigen::Vector3d>& samples, const Pri
   // One unit of y is field_radius / scale input units (the mean semi-axis).
   const double input_per_y = r.field_radius / scale;
   r.noise_sigma = y.noise_sigma * input_per_y;
+  return r;
+}
 
-  // Stddevs: the sphere fit's jackknife mapped back (entries taken as independent), and the
-  // prior's own, in quadrature.
+// Stddevs: the sphere fit's jackknife mapped back (entries taken as independent), and the
+// prior's own, in quadrature.
+void prior_stddevs(const FitResult& y, const std::vector<Eigen::Vector3d>& samples,
+                   const Prior& prior, FitResult& r) {
+  const double scale = y.field_radius;
+  const double target = r.target_field;
+  const Eigen::Matrix3d L_inverse = (prior.K / prior.target_field).inverse();
   const Eigen::Vector3d data_b = (L_inverse.cwiseAbs2() * y.b_stddev.cwiseAbs2()).cwiseSqrt();
   const Eigen::Vector3d from_prior = prior_b_stddev(samples, r.inlier, prior);
   r.b_stddev = (data_b.cwiseAbs2() + from_prior.cwiseAbs2()).cwiseSqrt();
@@ -151,6 +138,59 @@ FitOutcome fit_with_prior(const std::vector<Eigen::Vector3d>& samples, const Pri
   r.K_stddev =
       ((prior.K_stddev * k_factor).cwiseAbs2() + (r.K * scale_share).cwiseAbs2()).cwiseSqrt();
   r.field_radius_stddev = r.field_radius * scale_share;
+}
+
+// Is the prior's shape still right? The noise the sphere needs against the earlier fit's, and
+// a free ellipsoid in the mapped coordinates against the sphere (the nested-model test). The
+// reason it is not, or nullopt.
+std::optional<std::string> prior_staleness(const FitResult& r, const FitResult& y,
+                                           const Prior& prior,
+                                           const std::vector<Eigen::Vector3d>& mapped,
+                                           const FitOptions& sphere_options) {
+  if (prior.noise_sigma > 0 && r.noise_sigma > kPriorNoiseRatio * prior.noise_sigma) {
+    return "the samples scatter about the prior's shape with noise " +
+           std::to_string(r.noise_sigma) + " against the earlier " +
+           std::to_string(prior.noise_sigma);
+  }
+  if (mapped.size() < min_samples(Model::full)) return std::nullopt;
+  FitRefusal ignored;
+  const auto free = detail::fit_single_model(mapped, Model::full, sphere_options, ignored);
+  if (!free) return std::nullopt;
+  const double distance = detail::nested_distance(y, free->result);
+  if (distance > detail::nested_limit()) {
+    return "a free ellipsoid differs from the prior's shape by " + std::to_string(distance) +
+           " of its stddevs";
+  }
+  return std::nullopt;
+}
+
+}  // namespace
+
+FitOutcome fit_with_prior(const std::vector<Eigen::Vector3d>& samples, const Prior& prior,
+                          const FitOptions& options) {
+  FitOutcome outcome;
+  auto refusal = detail::check_target_field(options);
+  if (!refusal) refusal = check_prior(prior);
+  if (!refusal) refusal = detail::check_input(samples, Model::offset, options.reject_outliers);
+  if (refusal) {
+    outcome.refusal = std::move(refusal);
+    return outcome;
+  }
+  // y = L m lies on a sphere of radius s around L b when the prior's shape still holds.
+  const Eigen::Matrix3d L = prior.K / prior.target_field;
+  std::vector<Eigen::Vector3d> mapped(samples.size());
+  for (std::size_t i = 0; i < samples.size(); ++i) mapped[i] = L * samples[i];
+  const FitOptions sphere_options = sphere_options_of(options);
+  FitRefusal sphere_refusal;
+  const auto sphere =
+      detail::fit_single_model(mapped, Model::offset, sphere_options, sphere_refusal);
+  if (!sphere) {
+    outcome.refusal = sphere_refusal;
+    return outcome;
+  }
+  const FitResult& y = sphere->result;
+  FitResult r = result_from_sphere(y, prior, options.field.value_or(1.0), samples.size());
+  prior_stddevs(y, samples, prior, r);
   detail::shape_of(r);
   const std::optional<double> planarity = detail::verify(samples, r);
   if (!planarity) {
@@ -161,30 +201,11 @@ FitOutcome fit_with_prior(const std::vector<Eigen::Vector3d>& samples, const Pri
   const detail::VerdictFacts facts =
       detail::facts_of(r, *planarity, sphere->facts.replicate_failures, options.units);
   detail::judge(facts, r);
-
-  // Is the prior's shape still right? The noise the sphere needs against the earlier fit's, and
-  // a free ellipsoid in the mapped coordinates against the sphere (the nested-model test).
-  std::string stale;
-  if (prior.noise_sigma > 0 && r.noise_sigma > kPriorNoiseRatio * prior.noise_sigma) {
-    stale = "the samples scatter about the prior's shape with noise " +
-            std::to_string(r.noise_sigma) + " against the earlier " +
-            std::to_string(prior.noise_sigma);
-  } else if (samples.size() >= min_samples(Model::full)) {
-    FitRefusal ignored;
-    const auto free = detail::fit_single_model(mapped, Model::full, sphere_options, ignored);
-    if (free) {
-      const double distance = detail::nested_distance(y, free->result);
-      if (distance > detail::nested_limit()) {
-        stale = "a free ellipsoid differs from the prior's shape by " + std::to_string(distance) +
-                " of its stddevs";
-      }
-    }
-  }
-  if (!stale.empty()) {
+  if (const auto stale = prior_staleness(r, y, prior, mapped, sphere_options)) {
     r.verdict = Verdict::poor;
     r.issues.push_back({IssueCode::prior_mismatch,
-                        stale + ": the soft iron has changed since the prior; calibrate again "
-                                "from a full rotation"});
+                        *stale + ": the soft iron has changed since the prior; calibrate again "
+                                 "from a full rotation"});
   }
   if (!detail::result_is_finite(r)) {
     outcome.refusal =

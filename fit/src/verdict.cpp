@@ -8,6 +8,8 @@
 #include <limits>
 #include <string>
 
+#include "fit_internal.hpp"
+
 namespace magcal::fit::detail {
 namespace {
 
@@ -26,12 +28,6 @@ constexpr double kEarthFieldMinMicrotesla = kEarthFieldMicrotesla.min_ut;
 constexpr double kEarthFieldMaxMicrotesla = kEarthFieldMicrotesla.max_ut;
 // A threshold a rule does not have (no marginal or no poor level).
 constexpr double kNever = std::numeric_limits<double>::max();
-
-std::string fixed(double value, int decimals) {
-  char buffer[64];
-  std::snprintf(buffer, sizeof buffer, "%.*f", decimals, value);
-  return buffer;
-}
 
 // One row: a measure where larger is worse, the levels at which it is marginal and poor
 // (strictly above), and the sentence for a person.

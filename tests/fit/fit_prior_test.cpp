@@ -132,5 +132,23 @@ TEST(Prior, ABrokenPriorIsRefused) {
   EXPECT_FALSE(fit_with_prior({}, Prior{}, FitOptions{}).ok());
 }
 
+TEST(Prior, ATargetFieldThatIsNotAPositiveNumberIsRefusedAsByTheFreeFit) {
+  // One check for both fits: the same code and sentence whichever fit the caller asked for.
+  const auto samples = small_cap(Truth{}, 30, 1000, 4);
+  const Prior prior = prior_from_full_sphere(Truth{}, 5);
+  for (const double field : {0.0, -48.0, std::nan(""), HUGE_VAL}) {
+    SCOPED_TRACE(field);
+    FitOptions options;
+    options.field = field;
+    const FitOutcome free = fit_calibration(samples, options);
+    const FitOutcome with_prior = fit_with_prior(samples, prior, options);
+    ASSERT_FALSE(free.ok());
+    ASSERT_FALSE(with_prior.ok());
+    EXPECT_EQ(with_prior.refusal->code, RefusalCode::invalid_option);
+    EXPECT_EQ(with_prior.refusal->code, free.refusal->code);
+    EXPECT_EQ(with_prior.refusal->message, free.refusal->message);
+  }
+}
+
 }  // namespace
 }  // namespace magcal::fit
