@@ -9,4 +9,5 @@ target_include_directories(magcal_report PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/incl
 target_link_libraries(magcal_report
   PUBLIC magcal_fit magcal_units nlohmann_json::nlohmann_json
   PRIVATE magcal_warnings)
-target_link_libraries(magcal_report PRIVATE magcal_version)
+# magcal_cli: the option values' trim, shared with magcald's config parser.
+target_link_libraries(magcal_report PRIVATE magcal_version magcal_cli)

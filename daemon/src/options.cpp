@@ -1,6 +1,7 @@
 #include "options.hpp"
 
 #include "magcal/cli/option_table.hpp"
+#include "magcal/cli/text.hpp"
 #include "magcal/enum_names.hpp"
 #include "magcal/input/small_file.hpp"
 #include "result_hook.hpp"
@@ -227,12 +228,7 @@ const DaemonOption* find_option(const std::string& key) {
   return nullptr;
 }
 
-std::string trim(const std::string& text) {
-  const auto first = text.find_first_not_of(" \t\r");
-  if (first == std::string::npos) return {};
-  const auto last = text.find_last_not_of(" \t\r");
-  return text.substr(first, last - first + 1);
-}
+using cli::trim;
 
 void apply(Options& options, const std::string& key, const std::string& value,
            const std::string& where) {

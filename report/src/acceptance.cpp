@@ -8,6 +8,7 @@
 #include <limits>
 #include <sstream>
 
+#include "magcal/cli/text.hpp"
 #include "magcal/units.hpp"
 
 namespace magcal::report {
@@ -253,12 +254,7 @@ std::vector<std::string> checked_verdicts(const std::vector<std::string>& names)
   return names;
 }
 
-std::string trim(const std::string& text) {
-  const auto first = text.find_first_not_of(" \t\r");
-  if (first == std::string::npos) return {};
-  const auto last = text.find_last_not_of(" \t\r");
-  return text.substr(first, last - first + 1);
-}
+using cli::trim;
 
 std::vector<std::string> split(const std::string& text, const std::string& separators) {
   std::vector<std::string> out;

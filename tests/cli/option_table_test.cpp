@@ -11,11 +11,13 @@
 
 #include "magcal/cli/daemon_rows.hpp"
 #include "magcal/cli/option_table.hpp"
+#include "magcal/cli/text.hpp"
 
 namespace {
 
 using magcal::cli::Option;
 using magcal::cli::UsageError;
+using magcal::cli::trim;
 
 struct Settings {
   std::string model = "auto";
@@ -193,4 +195,12 @@ TEST(DaemonUrl, TakesTheRootWithATrailingSlashAndRefusesAPathQueryOrOtherScheme)
       EXPECT_NE(text.find(why), std::string::npos) << given << ": " << text;
     }
   }
+}
+
+TEST(OptionText, TrimDropsTheBlanksAroundAValueAndKeepsThoseInside) {
+  // One trim for magcald's config file and the [acceptance] limits: a CRLF file's '\r' too.
+  EXPECT_EQ(trim(" \t good, marginal \r"), "good, marginal");
+  EXPECT_EQ(trim("48"), "48");
+  EXPECT_EQ(trim(" \t\r"), "");
+  EXPECT_EQ(trim(""), "");
 }
