@@ -1,10 +1,13 @@
-// The error codes of magcald's own replies ({"error": {"code", "message"}}), one table: the
-// routes name a code by its enum, and web/API.md documents every row (daemon_unit_test compares
-// them). The refusals' codes are their tables' (fit/src/codes.cpp, report/), the HTTP layer's
-// (UNAUTHORIZED, NOT_FOUND, ...) web/'s.
+// magcald's own replies: json_reply() for an answer, and the error codes ({"error": {"code",
+// "message"}}) in one table: the routes name a code by its enum, and web/API.md documents every row
+// (daemon_unit_test compares them). The refusals' codes are their tables' (fit/src/codes.cpp,
+// report/), the HTTP layer's (UNAUTHORIZED, NOT_FOUND, ...) web/'s.
 #pragma once
 
 #include <string>
+#include <utility>
+
+#include <nlohmann/json.hpp>
 
 #include "magcal/enum_names.hpp"
 #include "magcal/web/service.hpp"
@@ -48,6 +51,14 @@ inline constexpr EnumName<ApiError> kApiErrorNames[] = {
     {ApiError::no_sensor, "NO_SENSOR"},
     {ApiError::bridge_timeout, "BRIDGE_TIMEOUT"},
 };
+
+// A reply of `status` carrying `body`, for the routes' answers that are not errors.
+inline web::Reply json_reply(int status, nlohmann::json body) {
+  web::Reply reply;
+  reply.status = status;
+  reply.body = std::move(body);
+  return reply;
+}
 
 // The reply of `status` with the code's spelling and `message`.
 inline web::Reply api_error(int status, ApiError code, const std::string& message) {

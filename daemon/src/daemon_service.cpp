@@ -46,13 +46,6 @@ const json& unit_table_json() {
   return table;
 }
 
-Reply json_reply(int status, json body) {
-  Reply reply;
-  reply.status = status;
-  reply.body = std::move(body);
-  return reply;
-}
-
 // Rejects keys the endpoint does not know: a typo must not silently mean "default".
 std::optional<Reply> unknown_key(const json& body, std::initializer_list<const char*> known) {
   for (const auto& [key, value] : body.items()) {

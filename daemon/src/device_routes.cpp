@@ -17,13 +17,6 @@ using web::Reply;
 
 namespace {
 
-Reply json_reply(int status, json body) {
-  Reply reply;
-  reply.status = status;
-  reply.body = std::move(body);
-  return reply;
-}
-
 std::string hex_bytes(const std::array<std::uint8_t, 3>& bytes) {
   static constexpr char kDigits[] = "0123456789abcdef";
   std::string out;
