@@ -14,7 +14,13 @@ namespace magcal::fit::detail {
 namespace {
 
 constexpr std::size_t kHugePage = std::size_t{2} << 20;
-// Below a few huge pages the advice saves little and the rounding up wastes a lot.
+// From 4 MiB (half a million samples), where input/'s sample vector asks from 1 MiB
+// (sample_file.cpp, advise_huge_pages: measured 8.5 against 4.2 ms to fill 2.4 MB). The two
+// differ on purpose: this buffer is one per model fitted (three under the automatic model, and
+// magcald's live fit every 2 s), each rounded up to whole huge pages of its own, so below 4 MiB
+// up to half of what it maps is rounding; it is populated in one call either way
+// (MADV_POPULATE_WRITE below). No header holds one value for both: fit/ links only Eigen and
+// units/, input/ reads files, and no library below both is about memory.
 constexpr std::size_t kWorthHugePages = std::size_t{4} << 20;
 
 }  // namespace
