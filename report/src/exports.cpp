@@ -495,13 +495,6 @@ std::string render_c(const StoredCalibration& cal, const json& result) {
   return out;
 }
 
-AutopilotCalibration autopilot_from(const StoredCalibration& cal) {
-  AutopilotCalibration out;
-  out.offset = cal.b;
-  out.matrix = symmetric_soft_iron(cal.K) * (cal.field_radius / cal.target_field);
-  return out;
-}
-
 std::string param_line_ardupilot(const char* name, double value) {
   return std::string(name) + "," + number_text(value) + "\n";
 }
@@ -782,10 +775,6 @@ Eigen::Matrix3d symmetric_soft_iron(const Eigen::Matrix3d& K) {
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen(a);
   const Eigen::Vector3d root = eigen.eigenvalues().cwiseMax(0.0).cwiseSqrt();
   return eigen.eigenvectors() * root.asDiagonal() * eigen.eigenvectors().transpose();
-}
-
-AutopilotCalibration autopilot_calibration(const nlohmann::json& result_json) {
-  return autopilot_from(read_calibration(result_json));
 }
 
 // The format names of ?format= and --format (enum_names.hpp).

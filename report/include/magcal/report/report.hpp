@@ -177,17 +177,6 @@ class ExportRefused : public std::runtime_error {
 std::string render_export(const nlohmann::json& result_json, ExportFormat format,
                           const ExportOptions& options = {});
 
-// What an autopilot needs: field = matrix * (raw - offset), matrix symmetric (no rotation) and
-// scaled so the corrected field keeps its magnitude (|field| ~ field_radius, not 1).
-// offset = b and matrix = K_sym * field_radius / target_field, where K_sym is the symmetric
-// square root of K^T K (equal to K when the form is symmetric). Input units.
-struct AutopilotCalibration {
-  Eigen::Vector3d offset = Eigen::Vector3d::Zero();
-  Eigen::Matrix3d matrix = Eigen::Matrix3d::Identity();
-};
-// Throws std::invalid_argument like render_export.
-AutopilotCalibration autopilot_calibration(const nlohmann::json& result_json);
-
 // The symmetric positive-definite square root of K^T K: the same ellipsoid as K without the
 // rotation an upper-triangular K carries.
 Eigen::Matrix3d symmetric_soft_iron(const Eigen::Matrix3d& K);
