@@ -2,11 +2,11 @@
 #   magcal fit     (programs/fit_command.cpp)     offline calibration of a sample file
 #   magcal decode  (programs/decode_command.cpp)  decode a bridge capture, like gpsdecode
 #   magcal verify  (programs/verify_command.cpp)  a stored calibration judged on new samples
-#   magcal run     (programs/run_command.cpp)     the rig client of magcald (cpp-httplib's client)
+#   magcal run     (programs/run_command.cpp)     the rig client of magcald (web/'s DaemonClient)
 #   magcal-sim     (programs/magcal_sim.cpp)      play a bridge with a magnetometer inside
 # `magcal run` and `magcal verify --daemon` run in magcal-client, the only tool linking
-# cpp-httplib (Debian's brings OpenSSL and brotli, whose loading every `magcal fit` would pay;
-# programs/client_exec.cpp). It is installed in libexec, magcal finds it there or next to itself.
+# cpp-httplib, through web/'s magcal_web_client (Debian's brings OpenSSL and brotli, whose
+# loading every `magcal fit` would pay; programs/client_exec.cpp). It is installed in libexec, magcal finds it there or next to itself.
 include(GNUInstallDirs)
 set(MAGCAL_CLIENT_DIR "${CMAKE_INSTALL_FULL_LIBEXECDIR}/magcal")
 file(RELATIVE_PATH MAGCAL_CLIENT_FROM_BINDIR "${CMAKE_INSTALL_FULL_BINDIR}" "${MAGCAL_CLIENT_DIR}")
@@ -40,14 +40,12 @@ if(MAGCAL_CXX_RUNTIME_FIRST)
 endif()
 target_compile_definitions(magcal PRIVATE MAGCAL_CLIENT_FROM_BINDIR="${MAGCAL_CLIENT_FROM_BINDIR}")
 
-find_package(PkgConfig REQUIRED)
-pkg_check_modules(MAGCAL_TOOLS_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 add_executable(magcal-client client_main.cpp run_command.cpp verify_daemon_command.cpp
   daemon_client.cpp accept_option.cpp verify_options.cpp)
 # magcal_protocol: the --chip row of `magcal verify` (sample_chip.hpp), refused with --daemon.
 target_link_libraries(magcal-client PRIVATE magcal_cli magcal_version magcal_input magcal_protocol)
-target_link_libraries(magcal-client PRIVATE magcal_report magcal_web_json magcal_warnings
-  PkgConfig::MAGCAL_TOOLS_HTTPLIB Threads::Threads)
+target_link_libraries(magcal-client PRIVATE magcal_report magcal_web_json magcal_web_client
+  magcal_warnings Threads::Threads)
 # magcal runs it: building magcal builds it too.
 add_dependencies(magcal magcal-client)
 

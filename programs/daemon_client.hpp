@@ -1,26 +1,14 @@
-// The HTTP client of magcald that `magcal run` and `magcal verify --daemon` share
-// (cpp-httplib's client). Errors of the link are exceptions; HTTP statuses are the caller's.
+// What `magcal run` and `magcal verify --daemon` share to reach magcald: the token file's rules,
+// and the client (web/'s DaemonClient: cpp-httplib stays in web/).
 #pragma once
 
-#include <memory>
-#include <optional>
-#include <stdexcept>
 #include <string>
-#include <utility>
 
-#include <nlohmann/json.hpp>
-
-namespace httplib {
-class Client;
-}
+#include "magcal/web/daemon_client.hpp"
 
 namespace magcal::programs {
 
-// magcald cannot be reached, or its reply is not what the API promises (exit 2 in the tools).
-class DaemonError : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
+using web::DaemonError;
 
 // The token of --token-file, by magcald's own rules (magcal/input/token_file.hpp): the first
 // line, trimmed; a file group or others may write is refused, one they may read is used with a
@@ -29,27 +17,7 @@ std::string read_token_file(const std::string& path);
 // The same, for an option table's setter: throws cli::UsageError with that message.
 std::string token_argument(const std::string& path);
 
-class DaemonClient {
- public:
-  // `url` like http://127.0.0.1:8750. Throws DaemonError for one that is not a URL.
-  DaemonClient(const std::string& url, const std::optional<std::string>& token);
-  ~DaemonClient();
-  DaemonClient(const DaemonClient&) = delete;
-  DaemonClient& operator=(const DaemonClient&) = delete;
-
-  // The status and body of GET (body null) or POST `path`.
-  std::pair<int, std::string> request(const char* method, const std::string& path,
-                                      const nlohmann::json& body = nullptr);
-  // The same, with the body parsed as JSON (DaemonError when it is not).
-  nlohmann::json request_json(const char* method, const std::string& path,
-                              const nlohmann::json& body = nullptr, int* status = nullptr);
-
- private:
-  std::unique_ptr<httplib::Client> client_;
-  std::string url_;
-};
-
-// "CODE: message" of an error envelope, else the reply as it is.
-std::string error_text(const nlohmann::json& reply);
+using web::DaemonClient;
+using web::error_text;
 
 }  // namespace magcal::programs

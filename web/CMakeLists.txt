@@ -43,3 +43,11 @@ target_include_directories(magcal_web PUBLIC include PRIVATE src)
 target_link_libraries(magcal_web
   PUBLIC nlohmann_json::nlohmann_json
   PRIVATE magcal_web_json PkgConfig::HTTPLIB Threads::Threads magcal_warnings)
+
+# The client of magcald that magcal-client's `magcal run` and `magcal verify --daemon` use: here
+# so that cpp-httplib stays in web/ (tests/boundaries holds it).
+add_library(magcal_web_client STATIC src/daemon_client.cpp)
+target_include_directories(magcal_web_client PUBLIC include)
+target_link_libraries(magcal_web_client
+  PUBLIC nlohmann_json::nlohmann_json
+  PRIVATE PkgConfig::HTTPLIB magcal_warnings)
