@@ -60,6 +60,10 @@ constexpr const char* kRunAbout =
     "coverage_min. With --verify, a field_mismatch (the second rotation's calibrated field\n"
     "more than 2 times off the target: most likely samples in another unit) fails, limits\n"
     "or none, the reason on stderr.\n"
+    "A device that goes away mid-rotation (disconnected or stale in /status) is said at once,\n"
+    "in device.error's words, --quiet or not; the run waits for it until --timeout (a bridge\n"
+    "plugged back in resumes the session), says when it is back, and at the end how many\n"
+    "seconds the rotation went without it; the fit has only the samples that came.\n"
     "Exit status: 0 pass, 3 fail (the acceptance, or without limits a poor verdict), 1 not\n"
     "completed (the session was stopped by something other than the coverage target or\n"
     "--timeout: another client's /stop, a daemon restart or max_samples), could not fit or\n"
@@ -266,6 +270,43 @@ struct RotationEnd {
   json session;     // the session object last seen
 };
 
+// Why /status's `device` gives the session no samples: "" while it is connected and not stale,
+// else the state and device.error's words ("disconnected: end of file (device gone)").
+std::string device_gone(const json& device) {
+  if (!device.is_object()) return "";
+  const json error = device.value("error", json());
+  const std::string words = error.is_string() ? error.get<std::string>() : std::string();
+  if (!device.value("connected", true))
+    return "disconnected" + (words.empty() ? std::string() : ": " + words);
+  if (device.value("stale", false)) {
+    std::ostringstream why;
+    why << "silent";
+    const json age = device.value("last_frame_age_s", json());
+    if (age.is_number()) why << " (no frame for " << std::lround(age.get<double>()) << " s)";
+    if (!words.empty()) why << ": " << words;
+    return why.str();
+  }
+  return "";
+}
+
+// The device's absences during one rotation, as the polls saw them. The run keeps waiting
+// through one until its timeout, as a bridge plugged back in resumes the session, and says at
+// the end how long the rotation went without it.
+struct DeviceAbsence {
+  using Clock = std::chrono::steady_clock;
+  std::string why;          // the current absence's reason, "" while the device is there
+  std::string first_why;    // the first absence's, for the summary
+  Clock::time_point since;  // when the current absence was first seen
+  Clock::duration total{};  // the absences that ended
+  Clock::duration gone(Clock::time_point now) const {
+    return total + (why.empty() ? Clock::duration{} : now - since);
+  }
+};
+
+double seconds(std::chrono::steady_clock::duration d) {
+  return std::chrono::duration<double>(d).count();
+}
+
 // One rotation: start, show progress, stop at the condition or the timeout.
 RotationEnd collect(DaemonClient& daemon, const RunOptions& options, const char* what) {
   json start = {
@@ -284,6 +325,7 @@ RotationEnd collect(DaemonClient& daemon, const RunOptions& options, const char*
                         std::chrono::milliseconds(std::lround(options.timeout_s * 1000));
   auto last_line = std::chrono::steady_clock::time_point{};
   RotationEnd end;
+  DeviceAbsence absence;
   bool unreachable_said = false;
   while (true) {
     json s;
@@ -307,15 +349,40 @@ RotationEnd collect(DaemonClient& daemon, const RunOptions& options, const char*
         ours ? session.value("coverage", json::object()).value("fraction", 0.0) : 0.0;
     const std::uint64_t samples = ours ? session.value("samples", 0ULL) : 0;
     const auto now = std::chrono::steady_clock::now();
+    // Said as soon as a poll sees it, --quiet or not: the bar alone would only stand still.
+    const std::string gone = collecting ? device_gone(s.value("device", json())) : absence.why;
+    if (gone != absence.why) {
+      const bool was_gone = !absence.why.empty();
+      const bool kind_changed =
+          gone.substr(0, gone.find(':')) != absence.why.substr(0, absence.why.find(':'));
+      if (!options.quiet && tty && (gone.empty() || !was_gone || kind_changed))
+        std::fputc('\n', stderr);
+      if (gone.empty()) {
+        absence.total += now - absence.since;
+        std::fprintf(stderr, "magcal run: %s: the device is back after %.1f s; collecting\n", what,
+                     seconds(now - absence.since));
+      } else if (!was_gone || kind_changed) {
+        std::fprintf(stderr,
+                     "magcal run: %s: the device is %s; waiting for it until the timeout (%.0f s "
+                     "left)\n",
+                     what, gone.c_str(), std::max(0.0, seconds(deadline - now)));
+      }
+      if (!was_gone) absence.since = now;
+      if (absence.first_why.empty()) absence.first_why = gone;
+      absence.why = gone;
+    }
+    char absent[48] = "";
+    if (!absence.why.empty())
+      std::snprintf(absent, sizeof absent, " (device gone %.0f s)", seconds(now - absence.since));
     if (!options.quiet && tty) {
       const int width = 30;
       const int filled = static_cast<int>(std::lround(coverage * width));
-      std::fprintf(stderr, "\r[%-*s] %5.1f %% coverage, %llu samples ", width,
+      std::fprintf(stderr, "\r[%-*s] %5.1f %% coverage, %llu samples%s ", width,
                    std::string(static_cast<std::size_t>(std::clamp(filled, 0, width)), '#').c_str(),
-                   coverage * 100, static_cast<unsigned long long>(samples));
+                   coverage * 100, static_cast<unsigned long long>(samples), absent);
     } else if (!options.quiet && now - last_line >= std::chrono::seconds(1)) {
-      std::fprintf(stderr, "coverage %.3f samples %llu\n", coverage,
-                   static_cast<unsigned long long>(samples));
+      std::fprintf(stderr, "coverage %.3f samples %llu%s\n", coverage,
+                   static_cast<unsigned long long>(samples), absent);
       last_line = now;
     }
     if (!ours) {
@@ -358,6 +425,13 @@ RotationEnd collect(DaemonClient& daemon, const RunOptions& options, const char*
   }
   if (!options.quiet && tty) std::fputc('\n', stderr);
   if (g_interrupted) throw Failure{2, "interrupted; the session was stopped"};
+  const auto gone = absence.gone(std::chrono::steady_clock::now());
+  if (!absence.first_why.empty())
+    std::fprintf(stderr,
+                 "magcal run: %s: the device was gone for %.1f s of this rotation (%s)%s; "
+                 "the fit has only the samples that came\n",
+                 what, seconds(gone), absence.first_why.c_str(),
+                 absence.why.empty() ? "" : ", and still was at its end");
   if (!end.completed)
     std::fprintf(stderr,
                  "magcal run: %s: session %s was stopped by something other than this run (%s): "

@@ -1394,6 +1394,60 @@ TEST_F(Rig, MagcalRunSaysTheCoverageTheTimeoutStoppedAtAsTheFitSeesIt) {
               0.0005);
 }
 
+// The bridge unplugged mid-rotation: the run says so while it waits, in device.error's words,
+// says when it is back, and the summary says how long the rotation went without it.
+TEST_F(Rig, MagcalRunSaysAnUnpluggedDeviceAtOnceWaitsForItAndSaysHowLongItWasGone) {
+  const fs::path link = dir_.path() / "bridge";  // the udev rule's link, as a replug keeps it
+  auto pty = std::make_unique<PtyPair>();
+  fs::create_symlink(pty->slave_path(), link);
+  // No stale in this test: the bridge is silent between the test's writes.
+  auto daemon =
+      rig_daemon(link.string(), config(), {},
+                 {"--format", "binary", "--reconnect-max", "0.2", "--stale-after", "600"});
+  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
+  const pid_t pid = spawn(
+      rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "600", "--quiet"}), dir_.path());
+  std::vector<std::string> seen;
+  ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
+  Bridge bridge(61);
+  bridge.send(*pty, 100);
+  ASSERT_TRUE(
+      wait_until([&] { return daemon->status()["session"].value("samples", 0) == 100; }, 30s));
+  pty->close_master();
+  const fs::path err = dir_.path() / "stderr";
+  const std::string gone = "rotation 1: the device is disconnected: ";
+  ASSERT_TRUE(wait_until([&] { return read_text(err).find(gone) != std::string::npos; }, 30s))
+      << read_text(err);
+  // In the daemon's words: the reason it logged.
+  const std::string said = read_text(err);
+  const std::size_t at = said.find(gone) + gone.size();
+  const std::string words = said.substr(at, said.find("; waiting", at) - at);
+  EXPECT_FALSE(words.empty()) << said;
+  EXPECT_NE(daemon->log_text().find(words), std::string::npos) << said << daemon->log_text();
+  EXPECT_NE(said.find("waiting for it until the timeout"), std::string::npos) << said;
+  EXPECT_EQ(waitpid(pid, nullptr, WNOHANG), 0) << "the run gave up on the unplug: " << said;
+
+  PtyPair replugged;
+  fs::remove(link);
+  fs::create_symlink(replugged.slave_path(), link);
+  // One frame at a time until the run has seen the device back, then the rest of the rotation.
+  ASSERT_TRUE(wait_until(
+      [&] {
+        if (connected(*daemon)) bridge.send(replugged, 1);
+        return read_text(err).find("rotation 1: the device is back after ") != std::string::npos;
+      },
+      30s))
+      << read_text(err);
+  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, replugged, seen.back()))
+      << daemon->status().dump();
+  const RunResult r = finish(pid, dir_.path());
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("rotation 1: the device was gone for "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(" s of this rotation (disconnected: " + words + ")"), std::string::npos)
+      << r.err;
+  EXPECT_EQ(r.err.find("still was at its end"), std::string::npos) << r.err;
+}
+
 // The options that say how to read a FILE are named as such with --daemon, not as unknown:
 // magcald reads its own samples.
 TEST_F(Rig, MagcalVerifyWithDaemonSaysTheFileOptionsApplyToFilesOnly) {
