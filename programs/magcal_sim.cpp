@@ -9,6 +9,7 @@
 //    reader has taken every byte (up to --linger seconds) before closing the pty.
 //  - EIO on an --output tty (a hangup) is waited out: retry every 200 ms, one message.
 //  - EPIPE (stdout's reader is gone): exit 0 quietly, like a producer in a pipeline.
+//  - Binary frames to a terminal on stdout: refused, exit 2 (--output or --pty instead).
 //  - SIGINT/SIGTERM: stop after the current write, flush --samples-out, exit 0.
 #include <fcntl.h>
 #include <poll.h>
@@ -137,6 +138,8 @@ void print_help() {
       "\n"
       "A reader that stops reading makes magcal-sim wait (backpressure, no busy loop); a tty that\n"
       "hangs up (EIO) is retried every 200 ms; a closed stdout pipe ends it quietly.\n"
+      "Binary frames are not written to a terminal on stdout, whose line discipline would\n"
+      "change them (exit 2): --output PATH sets a serial port raw, --pty makes one.\n"
       "SIGINT/SIGTERM end it cleanly (exit 0); --samples-out then lists the frames written.\n";
   std::fputs(text.c_str(), stdout);
 }
@@ -269,6 +272,15 @@ int main(int argc, char** argv) {
       return 1;
     }
     if (::isatty(fd)) set_raw(fd);
+  } else if (options.format == protocol::Format::binary && ::isatty(STDOUT_FILENO)) {
+    // Refused rather than set raw: a tty on stdout is most often the user's own terminal, which
+    // raw mode would leave unusable and binary frames would fill with noise; and cooked, its line
+    // discipline turns every 0x0A into 0D 0A, so no frame would arrive whole. --output names a
+    // serial port on purpose, and sets it raw.
+    usage_error(
+        "stdout is a terminal, whose line discipline would corrupt binary frames; write to a "
+        "serial port with --output PATH (set raw), create one with --pty, or redirect stdout to "
+        "a file or a pipe");
   }
 
   std::FILE* samples_out = nullptr;

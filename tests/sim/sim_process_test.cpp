@@ -449,6 +449,34 @@ TEST_F(SimProcess, OutputToATtySetsItRawAndDeliversEveryFrame) {
   }
 }
 
+// `magcal-sim > /dev/ttyUSB1`: a cooked tty would turn each 0x0A into 0D 0A and corrupt every
+// frame, so binary output to a tty on stdout is refused with the options that write one whole.
+TEST_F(SimProcess, BinaryOutputToATtyOnStdoutIsRefusedWithTheOptionsThatWriteOne) {
+  int master = -1, slave = -1;
+  char slave_name[256] = {};
+  ASSERT_EQ(::openpty(&master, &slave, slave_name, nullptr, nullptr), 0);
+  SpawnOptions io;
+  io.stdout_path = slave_name;
+  io.stderr_path = path("err.txt");
+  EXPECT_EQ(run({kSim, "--rate", "0", "--count", "100", "--seed", "12"}, io), 2);
+  const std::string err = read_text(path("err.txt"));
+  EXPECT_NE(err.find("stdout is a terminal"), std::string::npos) << err;
+  EXPECT_NE(err.find("--output PATH"), std::string::npos) << err;
+  EXPECT_NE(err.find("--pty"), std::string::npos) << err;
+  termios after{};
+  ASSERT_EQ(::tcgetattr(slave, &after), 0);
+  EXPECT_NE(after.c_lflag & ICANON, 0u);  // the terminal is left as it was
+  ::fcntl(master, F_SETFL, ::fcntl(master, F_GETFL) | O_NONBLOCK);
+  std::array<std::uint8_t, 64> chunk{};
+  EXPECT_LE(::read(master, chunk.data(), chunk.size()), 0) << "a frame reached the tty";
+  // Text formats are lines a terminal shows: still written.
+  io.stderr_path = path("err2.txt");
+  EXPECT_EQ(run({kSim, "--rate", "0", "--count", "3", "--format", "ascii"}, io), 0)
+      << read_text(path("err2.txt"));
+  ::close(slave);
+  ::close(master);
+}
+
 char process_state(pid_t pid) {
   const std::string stat = read_text("/proc/" + std::to_string(pid) + "/stat");
   const std::size_t close_paren = stat.rfind(')');
