@@ -46,7 +46,8 @@ std::vector<cli::Option<Target>> export_option_rows(std::string_view driver_defa
        [](Target& o, V) { set(o, "external", "true"); }},
       {{"orient", "N", "0",
         "ardupilot/px4: ArduPilot Rotation value 0..37 (COMPASS_ORIENT / CAL_MAG0_ROT; "
-        "internal: the board's orientation)"},
+        "internal: the board's AHRS_ORIENTATION / SENS_BOARD_ROT, set on the vehicle, which "
+        "changes no px4 value)"},
        [](Target& o, V v) { set(o, "orient", v); }},
   };
 }

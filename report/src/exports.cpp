@@ -570,6 +570,12 @@ std::string wrapped_for_ardupilot(std::string_view text) {
   return out;
 }
 
+// An internal compass's orientation is the board's, a vehicle parameter neither file sets; both
+// name it the same way, with the parameter of their autopilot.
+std::string board_orientation(int orient, const char* parameter) {
+  return "orientation " + std::to_string(orient) + " (the board's " + parameter + ", not set here)";
+}
+
 std::string render_ardupilot(const StoredCalibration& cal, const json& result,
                              const ExportOptions& options) {
   const PhysicalCalibration p = physical(cal, Unit::milligauss, "ArduPilot");
@@ -599,8 +605,8 @@ std::string render_ardupilot(const StoredCalibration& cal, const json& result,
            std::to_string(options.orient) + " (COMPASS_ORIENT).\n";
     out += "# A board whose hwdef probes this compass with another rotation needs another file.\n";
   } else {
-    out += " internal, probed with ROTATION_NONE,\n# then orientation " +
-           std::to_string(options.orient) + " (the board's AHRS_ORIENTATION, not set here).\n";
+    out += " internal, probed with ROTATION_NONE,\n# then " +
+           board_orientation(options.orient, "AHRS_ORIENTATION") + ".\n";
     out +=
         "# A board may probe its internal compass rotated (its hwdef COMPASS lines,\n"
         "# HAL_MAG_PROBE_LIST): then export with orient = that rotation followed by\n"
@@ -696,6 +702,15 @@ std::string render_px4(const StoredCalibration& cal, const json& result,
       std::string(options.external ? "" : "(internal: SENS_BOARD_ROT; PX4 sets CAL_MAG0_ROT -1) ") +
       "(calibration::Magnetometer::Correct). OFF in gauss; |field| ~ " +
       number_text(p.field_radius) + " G.\n";
+  if (!options.external) {
+    // PX4 documents SENS_BOARD_ROT as the rotation of the flight controller board relative to
+    // the vehicle and CAL_MAGn_ROT as an external compass's (docs.px4.io
+    // config/flight_controller_orientation; pixhawk.com/sensor_orientation lists the
+    // SENS_BOARD_ROT values, the same numbering as ArduPilot's Rotation for 0..25). R comes
+    // after S and OFF, so the orientation changes none of the values: said, as it is ignored.
+    out += "# R: " + board_orientation(options.orient, "SENS_BOARD_ROT") +
+           ", which changes none\n# of these values: PX4 applies it after S and OFF.\n";
+  }
   out += form_note(cal, p, "# ");
   out += param_line_px4("CAL_MAG0_XOFF", off[0]);
   out += param_line_px4("CAL_MAG0_YOFF", off[1]);

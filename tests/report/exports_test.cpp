@@ -497,6 +497,34 @@ TEST(Px4Export, GaussInputIsNotRescaled) {
   EXPECT_NEAR(p.at("CAL_MAG0_YOFF"), -0.148, 1e-9);  // then -x
 }
 
+// An internal compass's orient is the board's SENS_BOARD_ROT, which PX4 applies after the
+// correction: the values do not change with it, and the header says so, as the ArduPilot file
+// names its AHRS_ORIENTATION.
+TEST(Px4Export, AnInternalCompassSaysItsOrientIsTheBoardsAndChangesNoValue) {
+  // Scaled so K (m - b) = 1 on a 48 uT sphere: inside both autopilots' limits.
+  const json result = result_json_for(symmetric_test_K() * 5, Eigen::Vector3d(-6.3, -20.9, -3.8),
+                                      48.0, Units::microtesla);
+  ExportOptions rotated;
+  rotated.orient = 2;
+  const std::string text = render_export(result, ExportFormat::px4, rotated);
+  EXPECT_NE(text.find("# R: orientation 2 (the board's SENS_BOARD_ROT, not set here), which "
+                      "changes none\n# of these values: PX4 applies it after S and OFF.\n"),
+            std::string::npos)
+      << text;
+  EXPECT_EQ(parse_params(text), parse_params(render_export(result, ExportFormat::px4)));
+  EXPECT_EQ(text.find("CAL_MAG0_ROT 2"), std::string::npos) << text;
+  const std::string ardupilot = render_export(result, ExportFormat::ardupilot, rotated);
+  EXPECT_NE(ardupilot.find("orientation 2 (the board's AHRS_ORIENTATION, not set here)"),
+            std::string::npos)
+      << ardupilot;
+  // External: CAL_MAG0_ROT is set, and the board's orientation is not in the file.
+  ExportOptions external = rotated;
+  external.external = true;
+  const std::string set = render_export(result, ExportFormat::px4, external);
+  EXPECT_NE(set.find("\nparam set CAL_MAG0_ROT 2\n"), std::string::npos) << set;
+  EXPECT_EQ(set.find("not set here"), std::string::npos) << set;
+}
+
 TEST(CExport, NeverPrintsANumberThatIsNotACFloat) {
   // A target field of 1e-100 makes K ~ 1e97: no float holds it, so no file is written.
   json result = result_json_for(symmetric_test_K() * 1e100, Eigen::Vector3d(1, 2, 3), 48.0,
