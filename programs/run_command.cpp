@@ -19,6 +19,7 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <iomanip>
 #include <optional>
 #include <sstream>
 #include <stdexcept>
@@ -276,13 +277,17 @@ std::string device_gone(const json& device) {
   if (!device.is_object()) return "";
   const json error = device.value("error", json());
   const std::string words = error.is_string() ? error.get<std::string>() : std::string();
-  if (!device.value("connected", true))
+  if (!device.value("connected", true)) {
+    // The daemon's words may start with the state already ("disconnected: end of file").
+    if (words.rfind("disconnected", 0) == 0) return words;
     return "disconnected" + (words.empty() ? std::string() : ": " + words);
+  }
   if (device.value("stale", false)) {
     std::ostringstream why;
     why << "silent";
     const json age = device.value("last_frame_age_s", json());
-    if (age.is_number()) why << " (no frame for " << std::lround(age.get<double>()) << " s)";
+    if (age.is_number())
+      why << " (no frame for " << std::fixed << std::setprecision(1) << age.get<double>() << " s)";
     if (!words.empty()) why << ": " << words;
     return why.str();
   }
@@ -353,8 +358,9 @@ RotationEnd collect(DaemonClient& daemon, const RunOptions& options, const char*
     const std::string gone = collecting ? device_gone(s.value("device", json())) : absence.why;
     if (gone != absence.why) {
       const bool was_gone = !absence.why.empty();
-      const bool kind_changed =
-          gone.substr(0, gone.find(':')) != absence.why.substr(0, absence.why.find(':'));
+      // The kind is the first word (disconnected, silent): its details change poll by poll.
+      const bool kind_changed = gone.substr(0, gone.find_first_of(" :")) !=
+                                absence.why.substr(0, absence.why.find_first_of(" :"));
       if (!options.quiet && tty && (gone.empty() || !was_gone || kind_changed))
         std::fputc('\n', stderr);
       if (gone.empty()) {

@@ -1448,6 +1448,48 @@ TEST_F(Rig, MagcalRunSaysAnUnpluggedDeviceAtOnceWaitsForItAndSaysHowLongItWasGon
   EXPECT_EQ(r.err.find("still was at its end"), std::string::npos) << r.err;
 }
 
+// A bridge plugged in but silent (stale): said once, not at every poll as its age grows, and
+// its return is said too.
+TEST_F(Rig, MagcalRunSaysASilentDeviceOnceAndWhenItSendsAgain) {
+  PtyPair pty;
+  auto daemon =
+      rig_daemon(pty.slave_path(), config(), {}, {"--format", "binary", "--stale-after", "0.5"});
+  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
+  const pid_t pid = spawn(
+      rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "600", "--quiet"}), dir_.path());
+  std::vector<std::string> seen;
+  ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
+  Bridge bridge(62);
+  bridge.send(pty, 100);
+  const fs::path err = dir_.path() / "stderr";
+  const std::string silent = "rotation 1: the device is silent (no frame for ";
+  ASSERT_TRUE(wait_until([&] { return read_text(err).find(silent) != std::string::npos; }, 30s))
+      << read_text(err);
+  // Stale for a while longer: its age grows, and is not said again.
+  ASSERT_TRUE(wait_until(
+      [&] {
+        const json age = daemon->status()["device"]["last_frame_age_s"];
+        return age.is_number() && age.get<double>() > 2.0;
+      },
+      30s));
+  ASSERT_TRUE(wait_until(
+      [&] {
+        bridge.send(pty, 1);
+        return read_text(err).find("rotation 1: the device is back after ") != std::string::npos;
+      },
+      30s))
+      << read_text(err);
+  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, pty, seen.back())) << daemon->status().dump();
+  const RunResult r = finish(pid, dir_.path());
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  std::size_t said = 0;
+  for (std::size_t at = r.err.find(silent); at != std::string::npos;
+       at = r.err.find(silent, at + 1))
+    ++said;
+  EXPECT_EQ(said, 1u) << r.err;
+  EXPECT_NE(r.err.find(" s of this rotation (silent (no frame for "), std::string::npos) << r.err;
+}
+
 // The options that say how to read a FILE are named as such with --daemon, not as unknown:
 // magcald reads its own samples.
 TEST_F(Rig, MagcalVerifyWithDaemonSaysTheFileOptionsApplyToFilesOnly) {
