@@ -5,7 +5,6 @@ add_library(magcal_fit STATIC
   src/fit_calibration.cpp
   src/fit_prior.cpp
   src/inliers.cpp
-  src/scratch_buffer.cpp
   src/sphere_coverage.cpp
   src/verdict.cpp
   src/verify_calibration.cpp)

@@ -1,14 +1,11 @@
 // fit_calibration: robust ALS ellipsoid fit, jackknife standard deviations, verdict.
 // The method and every threshold are described in fit/README.md.
 #include <algorithm>
-#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <optional>
-#include <span>
 #include <string>
-#include <tuple>
 #include <utility>
 #include <vector>
 
@@ -19,7 +16,6 @@
 #include "fit_internal.hpp"
 #include "magcal/fit/fit.hpp"
 #include "scatter_sum.hpp"
-#include "scratch_buffer.hpp"
 #include "sphere_internal.hpp"
 #include "verdict.hpp"
 
@@ -131,118 +127,6 @@ Solved solve_moments(const MomentSums& moments, Model model, const Scaling& scal
   }
   out.ellipsoid = e;
   return out;
-}
-
-// The residuals' histogram: counts of the bit patterns' top 16 bits (exponent and 4 mantissa
-// bits: 1/16 of an octave per bucket), filled in the pass that measures samples read again.
-// Residuals are never negative or NaN (ResidualOf), so their patterns order like their values.
-struct ResidualHistogram {
-  static constexpr int kShift = 48;
-  std::vector<std::uint32_t> count;
-
-  void clear() { count.assign(std::size_t{1} << (64 - kShift), 0); }
-  void add(double v) { ++count[std::bit_cast<std::uint64_t>(v) >> kShift]; }
-};
-
-// The bucket of `count` holding the k-th smallest (0-based) of the values counted, and how many
-// values lie in the buckets before it.
-std::pair<std::size_t, std::size_t> bucket_of_kth(const std::vector<std::uint32_t>& count,
-                                                  std::size_t k) {
-  std::size_t bucket = 0;
-  std::size_t below = 0;
-  while (below + count[bucket] <= k) below += count[bucket++];
-  return {bucket, below};
-}
-
-// The k-th smallest (0-based) of `values`, the value std::nth_element puts at k, without the
-// pass of a histogram: an evenly spaced subsample of kBracketSubsample values gives a bracket
-// [lo, hi] around the k-th by its own ranks (4 binomial sigmas either side of the k-th's
-// expected rank), and one pass counts the values below lo and collects those within. When the
-// k-th lies among them it is the (k - below)-th smallest of those (every value below lo ranks
-// before them, every value above hi after); otherwise all are copied and selected. Either way
-// the value is exact: the subsample only decides how much is copied. Residuals are never NaN.
-double kth_by_bracket(std::span<const double> values, std::size_t k, std::vector<double>& work) {
-  constexpr std::size_t kBracketSubsample = 4096;
-  const std::size_t n = values.size();
-  const std::size_t stride = std::max<std::size_t>(n / kBracketSubsample, 1);
-  work.clear();
-  for (std::size_t i = 0; i < n; i += stride) work.push_back(values[i]);
-  const std::size_t picked = work.size();
-  const double q = (static_cast<double>(k) + 0.5) / static_cast<double>(n);
-  const double centre = q * static_cast<double>(picked);
-  const double margin = 4 * std::sqrt(static_cast<double>(picked) * q * (1 - q)) + 2;
-  const auto rank = [picked](double r) {
-    return static_cast<std::size_t>(std::clamp(r, 0.0, static_cast<double>(picked - 1)));
-  };
-  const auto select = [&work](std::size_t j) {
-    std::nth_element(work.begin(), work.begin() + static_cast<std::ptrdiff_t>(j), work.end());
-    return work[j];
-  };
-  const std::size_t j_hi = rank(centre + margin);
-  const double hi = select(j_hi);
-  // nth_element left every value before j_hi no larger than hi: lo is selected among those.
-  const std::size_t j_lo = rank(centre - margin);
-  std::nth_element(work.begin(), work.begin() + static_cast<std::ptrdiff_t>(j_lo),
-                   work.begin() + static_cast<std::ptrdiff_t>(j_hi));
-  const double lo = j_lo < j_hi ? work[j_lo] : hi;
-  // Without branches: a value is always stored, and kept by counting it only when it lies in
-  // the bracket (about half the values lie below lo, at random: a branch there mispredicted
-  // half the time). More than `capacity` within is taken for a bad bracket.
-  const std::size_t capacity = n / 8 + 1024;
-  work.assign(capacity + 1, 0.0);
-  std::size_t below = 0;
-  std::size_t within = 0;
-  for (const double v : values) {
-    below += v < lo ? 1 : 0;
-    work[std::min(within, capacity)] = v;
-    within += (lo <= v) & (v <= hi) ? 1 : 0;
-  }
-  if (within > capacity || k < below || k - below >= within) {
-    work.assign(values.begin(), values.end());
-    below = 0;
-  } else {
-    work.resize(within);
-  }
-  return select(k - below);
-}
-
-// The same k-th smallest of residual(m) over samples read again: one more 16-bit digit of its
-// pattern per pass (a radix select, most significant digit first), counted among the values
-// that share the digits found so far, until the bucket is small enough to collect and select
-// (kCollect values: memory stays flat) or all 64 bits are known.
-double kth_smallest_in_passes(const SamplePasses& samples, const detail::ResidualOf& residual,
-                              const ResidualHistogram& histogram, std::size_t k) {
-  constexpr std::size_t kCollect = std::size_t{1} << 14;
-  constexpr int kDigit = 16;
-  auto [digit, below] = bucket_of_kth(histogram.count, k);
-  int shift = ResidualHistogram::kShift;  // the bits from `shift` up are known
-  std::uint64_t known = std::uint64_t{digit} << shift;
-  std::size_t in_bucket = histogram.count[digit];
-  std::vector<std::uint32_t> count;
-  while (in_bucket > kCollect && shift > 0) {
-    count.assign(std::size_t{1} << kDigit, 0);
-    const int above = shift;
-    shift -= kDigit;
-    for_each_sample(samples, [&](std::size_t, const Eigen::Vector3d& m) {
-      const auto bits = std::bit_cast<std::uint64_t>(residual(m));
-      if ((bits >> above) == (known >> above)) ++count[(bits >> shift) & 0xFFFF];
-    });
-    std::size_t before = 0;
-    std::tie(digit, before) = bucket_of_kth(count, k - below);
-    below += before;
-    known |= std::uint64_t{digit} << shift;
-    in_bucket = count[digit];
-  }
-  if (shift == 0) return std::bit_cast<double>(known);
-  std::vector<double> work;
-  work.reserve(in_bucket);
-  for_each_sample(samples, [&](std::size_t, const Eigen::Vector3d& m) {
-    const double r = residual(m);
-    if ((std::bit_cast<std::uint64_t>(r) >> shift) == (known >> shift)) work.push_back(r);
-  });
-  const auto at = work.begin() + static_cast<std::ptrdiff_t>(k - below);
-  std::nth_element(work.begin(), at, work.end());
-  return *at;
 }
 
 // The jackknife group of sample i of `count`: contiguous stretches of the input order (a block
@@ -458,13 +342,42 @@ StartingMoments starting_moments(const SamplePasses& samples, const Kept& kept,
   return start;
 }
 
+// The probe a round's cut is taken from: kProbe samples, one at a jittered place in each of
+// kProbe equal stretches of the input (a fixed hash of the stretch's number), so that its
+// indices depend on the count only and a fault that repeats every few samples cannot line up
+// with it as it could with even spacing. All samples when there are at most 2 kProbe. The
+// median of 4096 |residuals| has a relative standard error of ~1.8 %, so a 5-sigma cut moves
+// by ~0.09 sigma: it decides only for samples that close to the cut.
+constexpr std::size_t kProbe = 4096;
+
+std::vector<std::size_t> probe_indices(std::size_t n) {
+  std::vector<std::size_t> out;
+  if (n <= 2 * kProbe) {
+    out.resize(n);
+    for (std::size_t i = 0; i < n; ++i) out[i] = i;
+    return out;
+  }
+  out.reserve(kProbe);
+  for (std::size_t j = 0; j < kProbe; ++j) {
+    // splitmix64 of j: a fixed jitter within the stretch.
+    std::uint64_t z = (j + 1) * 0x9E3779B97F4A7C15ull;
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    z ^= z >> 31;
+    const std::size_t begin = j * n / kProbe;
+    const std::size_t end = (j + 1) * n / kProbe;
+    out.push_back(begin + static_cast<std::size_t>(z % (end - begin)));
+  }
+  return out;
+}
+
 // The outlier rounds' state: the per-group moment sums of the selected samples in fixed scaled
-// coordinates, the selection, and each sample's residual under the latest ellipsoid measured.
+// coordinates and the selection. A round takes its cut from the probe's residuals under the
+// round's ellipsoid, then makes the new selection in one pass over the samples: residual, side
+// and the moment update of a sample that changed side together, so no residual is kept.
 // Changing the selection adds or removes single samples, so a round costs O(changed samples)
-// in moment updates. Samples in memory keep their residuals and the selection as a mask;
-// samples read again keep neither: a residual is computed again in each pass that needs it, and
-// the selection is the rule that made it (Inliers), so memory stays flat and every number is
-// the same.
+// in moment updates. Samples in memory keep the selection as a mask; samples read again keep
+// the rule that made it (Inliers), so memory stays flat and every number is the same.
 class OutlierRounds {
  public:
   OutlierRounds(const SamplePasses& samples, const StartingMoments& start)
@@ -475,43 +388,41 @@ class OutlierRounds {
         selected_count_(start.kept_count),
         residual_(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero()),
         selection_(start.kept) {
+    const std::vector<std::size_t> picked = probe_indices(samples.size());
+    probe_.reserve(picked.size());
     if (held_ != nullptr) {
+      for (const std::size_t i : picked) probe_.push_back((*held_)[i]);
       const std::size_t n = held_->size();
-      residuals_.emplace(n);
       mask_.assign((n + 63) / 64, 0);
       for (std::size_t i = 0; i < n; ++i) {
         if (!start.trimmed || start.kept.contains(i, (*held_)[i])) mask_[i / 64] |= bit_of(i);
       }
       next_.assign(mask_.size(), 0);
+    } else {
+      std::size_t next = 0;
+      for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+        if (next < picked.size() && picked[next] == i) {
+          probe_.push_back(m);
+          ++next;
+        }
+      });
     }
   }
 
-  // Measures every sample's residual under `e`, for kth() and propose().
+  // Measures the probe's residuals under `e`, for kth(), and takes `e` for propose().
   void measure(const InputEllipsoid& e) {
     residual_ = detail::ResidualOf(e.A, e.b);
-    if (held_ != nullptr) {
-      // No histogram here (kth_by_bracket): its increments, one counter after another in the
-      // same few buckets, waited on each other and took a third of the rounds' time.
-      const std::span<double> values = residuals_->values();
-      for (std::size_t i = 0; i < held_->size(); ++i) values[i] = residual_((*held_)[i]);
-      return;
-    }
-    histogram_.clear();
-    for_each_sample(
-        samples_, [this](std::size_t, const Eigen::Vector3d& m) { histogram_.add(residual_(m)); });
+    work_.resize(probe_.size());
+    for (std::size_t j = 0; j < probe_.size(); ++j) work_[j] = residual_(probe_[j]);
   }
 
-  // The k-th smallest (0-based) residual measured.
+  // The k-th smallest (0-based) residual of all n, estimated by the probe's residual of the
+  // same rank share (exact when the probe holds every sample).
   double kth(std::size_t k) {
-    if (held_ != nullptr && select_all()) {
-      const std::span<const double> values = residuals_->values();
-      work_.assign(values.begin(), values.end());
-      const auto at = work_.begin() + static_cast<std::ptrdiff_t>(k);
-      std::nth_element(work_.begin(), at, work_.end());
-      return *at;
-    }
-    if (held_ != nullptr) return kth_by_bracket(residuals_->values(), k, work_);
-    return kth_smallest_in_passes(samples_, residual_, histogram_, k);
+    const std::size_t j = k * work_.size() / samples_.size();
+    const auto at = work_.begin() + static_cast<std::ptrdiff_t>(j);
+    std::nth_element(work_.begin(), at, work_.end());
+    return *at;
   }
 
   // The selection of the samples with residual <= limit, made beside the current one.
@@ -535,12 +446,12 @@ class OutlierRounds {
     if (held_ != nullptr) {
       // The new mask is made a word at a time in a register: setting bits of a vector<bool> one
       // by one made each sample wait for the previous one's store to the same word.
-      const std::span<const double> values = residuals_->values();
       std::uint64_t word = 0;
       for (std::size_t i = 0; i < n; ++i) {
-        const bool in = values[i] <= limit;
+        const Eigen::Vector3d& m = (*held_)[i];
+        const bool in = residual_(m) <= limit;
         word |= in ? bit_of(i) : 0;
-        take(i, (*held_)[i], (mask_[i / 64] & bit_of(i)) != 0, in);
+        take(i, m, (mask_[i / 64] & bit_of(i)) != 0, in);
         if (i % 64 == 63 || i + 1 == n) {
           next_[i / 64] = word;
           word = 0;
@@ -577,24 +488,17 @@ class OutlierRounds {
  private:
   static std::uint64_t bit_of(std::size_t i) { return std::uint64_t{1} << (i % 64); }
 
-  // Few samples in memory are selected among all of them: clearing the histogram's 256 KiB
-  // and scanning it cost more than a selection over a copy of a few thousand residuals.
-  static constexpr std::size_t kSelectAll = 4096;
-  bool select_all() const { return held_->size() <= kSelectAll; }
-
   const SamplePasses& samples_;
   const std::vector<Eigen::Vector3d>* held_;
   Scaling scaling_;
   std::vector<MomentSums> sums_;
   std::size_t selected_count_;
   detail::ResidualOf residual_;  // of the latest ellipsoid measured
-  ResidualHistogram histogram_;
-  // Samples in memory: their residuals, the selection and the proposal's (bit i % 64 of word
-  // i / 64).
-  std::optional<detail::ScratchBuffer> residuals_;
+  std::vector<Eigen::Vector3d> probe_;
+  std::vector<double> work_;  // the probe's residuals
+  // Samples in memory: the selection and the proposal's (bit i % 64 of word i / 64).
   std::vector<std::uint64_t> mask_;
   std::vector<std::uint64_t> next_;
-  std::vector<double> work_;
   // Samples read again: the selection's rule.
   detail::Inliers selection_ = detail::Inliers::all();
 };
