@@ -433,11 +433,29 @@ class OutlierRounds {
     double limit = 0;
   };
 
-  Proposal propose(double limit) {
+  // `gather`, when not null, is fed the samples of the current selection in the same pass.
+  Proposal propose(double limit, detail::VerificationGather* gather) {
+    return gather != nullptr ? propose_with<true>(limit, gather)
+                             : propose_with<false>(limit, nullptr);
+  }
+
+  // Makes a proposal, the latest one, the selection.
+  void accept(Proposal&& p);
+
+  const std::vector<MomentSums>& groups() const { return sums_; }
+  std::size_t selected_count() const { return selected_count_; }
+  detail::Inliers selection() const;
+
+ private:
+  template <bool kGather>
+  Proposal propose_with(double limit, detail::VerificationGather* gather) {
     Proposal p{sums_, 0, 0, limit};
     const std::size_t n = samples_.size();
     const std::size_t groups = sums_.size();
     const auto take = [&](std::size_t i, const Eigen::Vector3d& m, bool was, bool in) {
+      if constexpr (kGather) {
+        if (was) gather->add(m);
+      }
       p.kept += in ? 1 : 0;
       if (in == was) return;
       ++p.changed;
@@ -465,27 +483,6 @@ class OutlierRounds {
     return p;
   }
 
-  // Makes a proposal, the latest one, the selection.
-  void accept(Proposal&& p) {
-    sums_ = std::move(p.groups);
-    selected_count_ = p.kept;
-    if (held_ != nullptr) {
-      mask_.swap(next_);
-    } else {
-      selection_ = detail::Inliers::within(residual_, p.limit);
-    }
-  }
-
-  const std::vector<MomentSums>& groups() const { return sums_; }
-  std::size_t selected_count() const { return selected_count_; }
-  detail::Inliers selection() const {
-    if (held_ == nullptr) return selection_;
-    std::vector<bool> mask(held_->size());
-    for (std::size_t i = 0; i < mask.size(); ++i) mask[i] = (mask_[i / 64] & bit_of(i)) != 0;
-    return detail::Inliers::of_mask(std::move(mask));
-  }
-
- private:
   static std::uint64_t bit_of(std::size_t i) { return std::uint64_t{1} << (i % 64); }
 
   const SamplePasses& samples_;
@@ -503,12 +500,32 @@ class OutlierRounds {
   detail::Inliers selection_ = detail::Inliers::all();
 };
 
+void OutlierRounds::accept(Proposal&& p) {
+  sums_ = std::move(p.groups);
+  selected_count_ = p.kept;
+  if (held_ != nullptr) {
+    mask_.swap(next_);
+  } else {
+    selection_ = detail::Inliers::within(residual_, p.limit);
+  }
+}
+
+detail::Inliers OutlierRounds::selection() const {
+  if (held_ == nullptr) return selection_;
+  std::vector<bool> mask(held_->size());
+  for (std::size_t i = 0; i < mask.size(); ++i) mask[i] = (mask_[i / 64] & bit_of(i)) != 0;
+  return detail::Inliers::of_mask(std::move(mask));
+}
+
 struct RobustFit {
   InputEllipsoid ellipsoid;
   std::vector<MomentSums> groups;  // moment sums of the inliers per jackknife group
   detail::Inliers inliers;
   std::size_t inlier_count = 0;
   Scaling scaling;
+  // The verification's sums of the inliers under the fit, when the round that confirmed them
+  // gathered them.
+  std::optional<detail::VerificationGather> verification;
 };
 
 struct RobustOutcome {
@@ -528,7 +545,8 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
       out.refusal = first.refusal;
       return out;
     }
-    out.fit = RobustFit{*first.ellipsoid, start.groups, start.kept, start.kept_count, scaling};
+    out.fit = RobustFit{*first.ellipsoid, start.groups, start.kept,
+                        start.kept_count, scaling,      std::nullopt};
     return out;
   }
   std::optional<InputEllipsoid> current = first.ellipsoid;
@@ -549,6 +567,8 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
   // memory (-Wmaybe-uninitialized, a false positive) and a -Werror build stops.
   InputEllipsoid fitted = *current;
   bool have_fit = current_is_model;
+  const double target = options.field.value_or(1.0);
+  std::optional<detail::VerificationGather> confirmed;
   for (int iteration = 0; iteration < kMaxOutlierIterations; ++iteration) {
     rounds.measure(*current);
     double limit = 0;
@@ -561,9 +581,22 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
       const double sigma = std::max(kMadToSigma * rounds.kth(n / 2), floor);
       limit = kOutlierThreshold * sigma;
     }
-    OutlierRounds::Proposal next = rounds.propose(limit);
+    // From the third round on the selection has usually settled: the round that confirms it
+    // (nothing changes side) also gathers the verification's sums of the selection under this
+    // round's ellipsoid, which is then the fit's. A round that changes something throws them
+    // away.
+    std::optional<detail::VerificationGather> gather;
+    if (iteration >= 2 && have_fit) {
+      if (const auto K = k_from_a(current->A, options.form, target)) {
+        gather.emplace(*K, current->b, scaling.center);
+      }
+    }
+    OutlierRounds::Proposal next = rounds.propose(limit, gather ? &*gather : nullptr);
     if (next.kept < minimum) break;
-    if (iteration > 0 && next.changed == 0 && have_fit) break;
+    if (iteration > 0 && next.changed == 0 && have_fit) {
+      confirmed = std::move(gather);
+      break;
+    }
     Solved refit = solve_moments(total_of(next.groups), model, scaling, std::nullopt);
     if (!refit.ellipsoid) {
       if (have_fit) break;  // keep the last good selection and its fit
@@ -579,8 +612,8 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
     out.refusal = first.refusal;
     return out;
   }
-  out.fit =
-      RobustFit{fitted, rounds.groups(), rounds.selection(), rounds.selected_count(), scaling};
+  out.fit = RobustFit{fitted,  rounds.groups(),     rounds.selection(), rounds.selected_count(),
+                      scaling, std::move(confirmed)};
   return out;
 }
 
@@ -706,8 +739,11 @@ void shape_of(FitResult& r) {
 // Step: verification sphere fit of the calibrated inliers, the same of the raw inliers,
 // coverage, and the thinness of the calibrated samples (a ring or a narrow band leaves one
 // axis unseen). Returns the planarity, nullopt when the sphere fit fails.
-std::optional<double> verify(const SamplePasses& samples, const Inliers& selected, FitResult& r) {
-  auto spheres = detail::verification_spheres(samples, selected, r.K, r.b);
+std::optional<double> verify(const SamplePasses& samples, const Inliers& selected, FitResult& r,
+                             const Eigen::Vector3d& near, VerificationGather* gathered) {
+  auto spheres = gathered != nullptr
+                     ? gathered->finish(samples, selected)
+                     : detail::verification_spheres(samples, selected, r.K, r.b, near);
   if (!spheres) return std::nullopt;
   r.verification = spheres->calibrated.sphere;
   r.uncalibrated = spheres->raw.sphere;
@@ -721,7 +757,16 @@ std::optional<double> verify(const SamplePasses& samples, const Inliers& selecte
 }
 
 std::optional<double> verify(const std::vector<Eigen::Vector3d>& samples, FitResult& r) {
-  return verify(SampleVector(samples), Inliers::of_mask(r.inlier), r);
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  std::size_t used = 0;
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    if (!r.inlier[i]) continue;
+    sum += samples[i];
+    ++used;
+  }
+  const Eigen::Vector3d near =
+      used > 0 ? Eigen::Vector3d(sum / static_cast<double>(used)) : Eigen::Vector3d::Zero();
+  return verify(SampleVector(samples), Inliers::of_mask(r.inlier), r, near);
 }
 
 // Step: what the verdict rules look at, from a verified result.
@@ -815,7 +860,9 @@ CandidateOutcome fit_model(const SamplePasses& samples, Model model, const FitOp
     replicate_failures = static_cast<int>(robust.fit->groups.size());
   }
   shape_of(r);
-  const std::optional<double> planarity = verify(samples, robust.fit->inliers, r);
+  auto& gathered = robust.fit->verification;
+  const std::optional<double> planarity = verify(
+      samples, robust.fit->inliers, r, robust.fit->scaling.center, gathered ? &*gathered : nullptr);
   if (!planarity) {
     return refused(RefusalCode::numerical_failure, "the verification sphere fit failed");
   }

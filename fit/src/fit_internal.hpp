@@ -29,10 +29,14 @@ std::optional<ModelFit> fit_single_model(const std::vector<Eigen::Vector3d>& sam
 // field_radius are set.
 void shape_of(FitResult& r);
 
+class VerificationGather;
+
 // verification, uncalibrated and coverage of the selected samples under r.K, r.b; returns the
 // planarity (thinnest / widest spread of the calibrated samples), nullopt when the sphere fit
-// fails.
-std::optional<double> verify(const SamplePasses& samples, const Inliers& selected, FitResult& r);
+// fails. `near` is a point near the selected samples' mean; `gathered`, when not null, has been
+// fed the selected samples already (the outlier round that confirmed them), under r.K, r.b.
+std::optional<double> verify(const SamplePasses& samples, const Inliers& selected, FitResult& r,
+                             const Eigen::Vector3d& near, VerificationGather* gathered = nullptr);
 // The same for the samples of r.inlier.
 std::optional<double> verify(const std::vector<Eigen::Vector3d>& samples, FitResult& r);
 
