@@ -387,8 +387,10 @@ class OutlierRounds {
         sums_(start.groups),
         selected_count_(start.kept_count),
         residual_(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero()),
+        start_kept_(start.kept),
         selection_(start.kept) {
-    const std::vector<std::size_t> picked = probe_indices(samples.size());
+    probe_index_ = probe_indices(samples.size());
+    const std::vector<std::size_t>& picked = probe_index_;
     probe_.reserve(picked.size());
     if (held_ != nullptr) {
       for (const std::size_t i : picked) probe_.push_back((*held_)[i]);
@@ -414,6 +416,21 @@ class OutlierRounds {
     residual_ = detail::ResidualOf(e.A, e.b);
     work_.resize(probe_.size());
     for (std::size_t j = 0; j < probe_.size(); ++j) work_[j] = residual_(probe_[j]);
+  }
+
+  bool probe_is_subsample() const { return probe_.size() < samples_.size(); }
+
+  // The moment sums of the probe's samples of the start's selection with residual <= limit
+  // under the ellipsoid measured.
+  MomentSums probe_moments(double limit) const {
+    MomentSums sums;
+    for (std::size_t j = 0; j < probe_.size(); ++j) {
+      const Eigen::Vector3d& m = probe_[j];
+      if (start_kept_.contains(probe_index_[j], m) && residual_(m) <= limit) {
+        sums.add((m - scaling_.center) / scaling_.scale);
+      }
+    }
+    return sums;
   }
 
   // The k-th smallest (0-based) residual of all n, estimated by the probe's residual of the
@@ -492,7 +509,9 @@ class OutlierRounds {
   std::size_t selected_count_;
   detail::ResidualOf residual_;  // of the latest ellipsoid measured
   std::vector<Eigen::Vector3d> probe_;
-  std::vector<double> work_;  // the probe's residuals
+  std::vector<std::size_t> probe_index_;
+  detail::Inliers start_kept_;  // the start's selection
+  std::vector<double> work_;    // the probe's residuals
   // Samples in memory: the selection and the proposal's (bit i % 64 of word i / 64).
   std::vector<std::uint64_t> mask_;
   std::vector<std::uint64_t> next_;
@@ -569,12 +588,28 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
   bool have_fit = current_is_model;
   const double target = options.field.value_or(1.0);
   std::optional<detail::VerificationGather> confirmed;
+  bool judged_by_probe = false;  // `current` is the probe's fit, not the selection's
   for (int iteration = 0; iteration < kMaxOutlierIterations; ++iteration) {
     rounds.measure(*current);
     double limit = 0;
     if (iteration == 0) {
       const auto keep = static_cast<std::size_t>(kFirstPassKeep * static_cast<double>(n));
       limit = rounds.kth(std::max<std::size_t>(keep, 1) - 1);
+      // The first round only finds an ellipsoid the gross samples cannot drag, to judge the
+      // next round by: when the probe is a true subsample, the fit of its samples within the
+      // cut serves, without a pass over all samples (and without removing a quarter of them
+      // from the sums to add most back in the next round).
+      if (rounds.probe_is_subsample()) {
+        const MomentSums probe = rounds.probe_moments(limit);
+        if (probe.count >= static_cast<double>(minimum)) {
+          Solved rough = solve_moments(probe, model, scaling, std::nullopt);
+          if (rough.ellipsoid) {
+            current = rough.ellipsoid;
+            judged_by_probe = true;
+            continue;
+          }
+        }
+      }
     } else {
       // Scale floor: exact (noise-free) data must not lose samples to rounding.
       const double floor = 1e-9 * mean_radius(current->A);
@@ -586,13 +621,19 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
     // round's ellipsoid, which is then the fit's. A round that changes something throws them
     // away.
     std::optional<detail::VerificationGather> gather;
-    if (iteration >= 2 && have_fit) {
+    if (iteration >= 2 && have_fit && !judged_by_probe) {
       if (const auto K = k_from_a(current->A, options.form, target)) {
         gather.emplace(*K, current->b, scaling.center);
       }
     }
     OutlierRounds::Proposal next = rounds.propose(limit, gather ? &*gather : nullptr);
     if (next.kept < minimum) break;
+    if (judged_by_probe && next.changed == 0 && have_fit) {
+      // Nothing changed side under the probe's ellipsoid: the selection's own fit judges next.
+      judged_by_probe = false;
+      current = fitted;
+      continue;
+    }
     if (iteration > 0 && next.changed == 0 && have_fit) {
       confirmed = std::move(gather);
       break;
@@ -604,6 +645,7 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
       return out;
     }
     rounds.accept(std::move(next));
+    judged_by_probe = false;
     current = refit.ellipsoid;
     fitted = *refit.ellipsoid;
     have_fit = true;
