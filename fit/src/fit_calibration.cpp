@@ -342,13 +342,18 @@ StartingMoments starting_moments(const SamplePasses& samples, const Kept& kept,
   return start;
 }
 
-// The probe a round's cut is taken from: kProbe samples, one at a jittered place in each of
+// The probe the rounds are judged by: kProbe samples, one at a jittered place in each of
 // kProbe equal stretches of the input (a fixed hash of the stretch's number), so that its
 // indices depend on the count only and a fault that repeats every few samples cannot line up
 // with it as it could with even spacing. All samples when there are at most 2 kProbe. The
-// median of 4096 |residuals| has a relative standard error of ~1.8 %, so a 5-sigma cut moves
-// by ~0.09 sigma: it decides only for samples that close to the cut.
-constexpr std::size_t kProbe = 4096;
+// first round fits the probe's closest 75 %: with 4096 samples that start was rough enough
+// that on 60-degree caps with 2 % outliers the rounds settled on a selection with 17 % more
+// K error (fit_accuracy_test), with 16384 on the same one as from all samples. The later
+// rounds' cut comes from every kCutStride-th probe sample: the median of 4096 |residuals| has
+// a relative standard error of ~1.8 %, so a 5-sigma cut moves by ~0.09 sigma, deciding only
+// for samples that close to it.
+constexpr std::size_t kProbe = 16384;
+constexpr std::size_t kCutStride = 4;
 
 std::vector<std::size_t> probe_indices(std::size_t n) {
   std::vector<std::size_t> out;
@@ -411,11 +416,13 @@ class OutlierRounds {
     }
   }
 
-  // Measures the probe's residuals under `e`, for kth(), and takes `e` for propose().
-  void measure(const InputEllipsoid& e) {
+  // Measures probe residuals under `e`, for kth(), and takes `e` for propose().
+  // `whole`: all of the probe, else every kCutStride-th sample of a probe that is a subsample.
+  void measure(const InputEllipsoid& e, bool whole) {
     residual_ = detail::ResidualOf(e.A, e.b);
-    work_.resize(probe_.size());
-    for (std::size_t j = 0; j < probe_.size(); ++j) work_[j] = residual_(probe_[j]);
+    const std::size_t stride = whole || !probe_is_subsample() ? 1 : kCutStride;
+    work_.clear();
+    for (std::size_t j = 0; j < probe_.size(); j += stride) work_.push_back(residual_(probe_[j]));
   }
 
   bool probe_is_subsample() const { return probe_.size() < samples_.size(); }
@@ -590,7 +597,7 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
   std::optional<detail::VerificationGather> confirmed;
   bool judged_by_probe = false;  // `current` is the probe's fit, not the selection's
   for (int iteration = 0; iteration < kMaxOutlierIterations; ++iteration) {
-    rounds.measure(*current);
+    rounds.measure(*current, iteration == 0);
     double limit = 0;
     if (iteration == 0) {
       const auto keep = static_cast<std::size_t>(kFirstPassKeep * static_cast<double>(n));
