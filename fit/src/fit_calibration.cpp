@@ -476,7 +476,9 @@ class OutlierRounds {
     Proposal p{sums_, 0, 0, limit};
     const std::size_t n = samples_.size();
     const std::size_t groups = sums_.size();
-    const auto take = [&](std::size_t i, const Eigen::Vector3d& m, bool was, bool in) {
+    // Always inlined: with the gather GCC kept it a call per sample.
+    const auto take = [&](std::size_t i, const Eigen::Vector3d& m, bool was, bool in)
+        __attribute__((always_inline)) {
       if constexpr (kGather) {
         if (was) gather->add(m);
       }

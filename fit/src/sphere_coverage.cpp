@@ -53,7 +53,7 @@ std::optional<SphereWithSpread> fit_sphere_of(const SamplePasses& samples, const
 
 std::optional<VerificationSpheres> VerificationGather::finish(const SamplePasses& samples,
                                                               const Inliers& selected) {
-  if (!finite_ || !calibrated_.solve() || !raw_.solve()) return std::nullopt;
+  if (!calibrated_.solve() || !raw_.solve()) return std::nullopt;
   selected.for_each_in(samples, [&](std::size_t, const Eigen::Vector3d& m) {
     calibrated_.add_distance(m);
     raw_.add_distance(m);
@@ -70,7 +70,13 @@ std::optional<VerificationSpheres> verification_spheres(const SamplePasses& samp
                                                         const Eigen::Vector3d& b,
                                                         const Eigen::Vector3d& near) {
   VerificationGather gather(K, b, near);
-  selected.for_each_in(samples, [&](std::size_t, const Eigen::Vector3d& m) { gather.add(m); });
+  bool finite = true;
+  selected.for_each_in(samples, [&](std::size_t, const Eigen::Vector3d& m) {
+    // A non-finite sample fails the fit whatever the sums hold, so the test need not stop them.
+    finite = finite && m.allFinite();
+    gather.add(m);
+  });
+  if (!finite) return std::nullopt;
   return gather.finish(samples, selected);
 }
 

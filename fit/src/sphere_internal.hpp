@@ -191,9 +191,9 @@ class VerificationGather {
                      const Eigen::Vector3d& near)
       : calibrated_(K, b, K * (near - b)), raw_(K, b, near) {}
 
+  // m must be finite (the input check refused the samples otherwise; see
+  // verification_spheres).
   [[gnu::always_inline]] void add(const Eigen::Vector3d& m) {
-    // A non-finite sample fails the fit whatever the sums hold, so the test need not stop them.
-    finite_ = finite_ && m.allFinite();
     const Eigen::Vector3d p = calibrated_.map(m);
     calibrated_.add(p);
     coverage_.add(p);
@@ -207,7 +207,6 @@ class VerificationGather {
   SphereSums<false> calibrated_;
   SphereSums<true> raw_;
   CoverageCount coverage_;
-  bool finite_ = true;
 };
 
 // The verification in two passes (the gather's sums, then its distances).
