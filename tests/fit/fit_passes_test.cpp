@@ -133,19 +133,17 @@ std::vector<Case> cases() {
   magcal::fit::testing::add_outliers(spiky, 0.02, 300.0, 7);
   out.push_back({"2 % outliers", spiky});
   out.push_back({"30 samples", generate_samples(truth, 30, 1.0, 3)});
-  // Few samples in memory: the rounds select among all residuals, without the histogram that
-  // samples read again are selected by.
+  // Few samples: the probe is every sample, in memory and read again.
   auto few = generate_samples(truth, 3000, 3.0, 8);
   magcal::fit::testing::add_outliers(few, 0.02, 300.0, 8);
   out.push_back({"3000 samples, 2 % outliers", few});
-  // A sensor left still for a while: 40000 equal samples, whose equal residuals fill one bucket
-  // of the median's histogram past what is collected, down to the last bit.
+  // A sensor left still for a while: 40000 equal samples, so the probe (above 32768 samples a
+  // subsample) is mostly one point and its median a residual many samples share.
   auto still = generate_samples(truth, 6000, 1.0, 5);
   still.insert(still.begin() + 3000, 40000, still[2999]);
   out.push_back({"40000 equal samples", still});
-  // Every 10th sample far off (40960 samples: the evenly spaced subsample that brackets the
-  // k-th residual in memory takes exactly those), so the bracket misses and the k-th is
-  // selected over all residuals.
+  // Every 10th sample far off (40960 samples: an evenly spaced subsample of 4096 would take
+  // exactly those; the probe's jitter does not).
   auto striped = generate_samples(truth, 40960, 2.0, 15);
   for (std::size_t i = 0; i < striped.size(); i += 10) striped[i] *= 1.5;
   out.push_back({"every 10th sample off", striped});
