@@ -657,12 +657,11 @@ constexpr std::size_t kHugePageBytes = std::size_t{2} << 20;
 // this project's VM every first touch of a fresh 4 KiB page costs 5-20 us even after it is
 // populated (the host backs the page): a 1e5-sample vector, 586 pages, took 8.5 ms of
 // task-clock to fill against 4.2 ms on two huge pages. So from 1 MiB on a buffer is worth
-// them (fit/'s per-model scratch buffer waits for 4 MiB, since each of those is rounded up
-// again per fit: fit/src/scratch_buffer.cpp, kWorthHugePages). The range is widened to whole 4 KiB
-// pages: when malloc mapped the buffer alone the page before it is the mapping's first. malloc has
-// already written its header there, and a 2 MiB range holding one small page cannot fault in as a
-// huge page, so that range is collapsed into one (MADV_COLLAPSE, Linux 6.1: it copies the one
-// page). Advice only: without THP, or where madvise refuses, nothing changes.
+// them. The range is widened to whole 4 KiB pages: when malloc mapped the buffer alone the
+// page before it is the mapping's first. malloc has already written its header there, and a
+// 2 MiB range holding one small page cannot fault in as a huge page, so that range is collapsed
+// into one (MADV_COLLAPSE, Linux 6.1: it copies the one page). Advice only: without THP, or where
+// madvise refuses, nothing changes.
 void advise_huge_pages(const void* data, std::size_t bytes) {
   if (bytes < kHugePageBytes / 2) return;
   const auto page = static_cast<std::uintptr_t>(::sysconf(_SC_PAGESIZE));
