@@ -115,10 +115,17 @@ class Housekeeping {
   bool stopped_ = false;
 };
 
-// The token from --token-file, with its warning logged; nullopt (and the reason logged) when
+// Whether the options name a token (a file or a systemd credential).
+bool names_token(const Options& options) {
+  return options.token_file || options.token_credential;
+}
+
+// The token the options name, with its warning logged; nullopt (and the reason logged) when
 // refused.
-std::optional<std::string> load_token(const std::string& path) {
-  const magcal::input::TokenFile file = magcal::input::read_token_file(path);
+std::optional<std::string> load_token(const Options& options) {
+  const magcal::input::TokenFile file =
+      options.token_credential ? magcal::input::read_token_credential(*options.token_credential)
+                               : magcal::input::read_token_file(*options.token_file);
   if (!file.token) {
     log::error(file.error);
     return std::nullopt;
@@ -149,24 +156,23 @@ void reload(const std::vector<std::string>& args, const Options& started, Option
     return;
   }
   std::optional<std::string> token;
-  if (started.token_file) {
-    if (!fresh.token_file) {
-      log::error(
-          "reload refused, nothing changed: the token file cannot be removed without a "
-          "restart");
+  if (names_token(started)) {
+    if (!names_token(fresh)) {
+      log::error("reload refused, nothing changed: the token cannot be removed without a restart");
       return;
     }
-    token = load_token(*fresh.token_file);
+    token = load_token(fresh);
     if (!token) {
       log::error("reload refused, nothing changed: the old token stays in use");
       return;
     }
   }
   std::vector<std::string> restart = config_changes(started, fresh).restart;
-  if (!started.token_file && fresh.token_file) {
+  if (!names_token(started) && names_token(fresh)) {
     // Whether requests need a token is fixed at start: until a restart, none is required.
-    restart.emplace_back("token-file");
+    restart.emplace_back(fresh.token_file ? "token-file" : "token-credential");
     fresh.token_file.reset();  // so it is not named as applied
+    fresh.token_credential.reset();
   }
   const std::vector<std::string> applied = config_changes(last_read, fresh).applied;
   if (!restart.empty())
@@ -373,8 +379,8 @@ void install_reload_signals(asio::signal_set& signals, Running& running,
 int run(const Options& options, const std::vector<std::string>& args) {
   log::set_level(options.log_level);
   std::optional<std::string> token;
-  if (options.token_file) {
-    token = load_token(*options.token_file);
+  if (names_token(options)) {
+    token = load_token(options);
     if (!token) return kExitUsage;
   }
   log::info(std::string("magcald ") + MAGCAL_VERSION + " starting; state dir " + options.state_dir);

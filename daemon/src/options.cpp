@@ -142,7 +142,7 @@ const std::vector<DaemonOption>& option_table() {
        OnReload::restart,
        same_as<&Options::input_units>},
       {{{"listen", "HOST:PORT", "127.0.0.1:8750",
-         "HTTP address (beyond loopback needs --token-file)"},
+         "HTTP address (beyond loopback needs --token-file or --token-credential)"},
         [](Options& o, const std::string& v) {
           const auto colon = v.rfind(':');
           if (colon == std::string::npos || colon == 0)
@@ -170,6 +170,15 @@ const std::vector<DaemonOption>& option_table() {
         }},
        OnReload::applied,
        same_as<&Options::token_file>},
+      {{{"token-credential", "NAME", "",
+         "bearer token from the systemd credential NAME (LoadCredential=; instead of "
+         "--token-file)"},
+        [](Options& o, const std::string& v) {
+          if (v.empty()) throw std::invalid_argument("expected a credential name");
+          o.token_credential = v;
+        }},
+       OnReload::applied,
+       same_as<&Options::token_credential>},
       {{{"log-level", "L", "info", log_level_help},
         [](Options& o, const std::string& v) {
           const auto level = parse_name(kLogLevelNames, v);
@@ -356,6 +365,8 @@ Options parse_options(const std::vector<std::string>& args) {
     const std::string key(option_table()[given->row].name);
     apply(options, key, given->value, "option --" + key + ": ");
   }
+  if (options.token_file && options.token_credential)
+    throw OptionsError("token-file and token-credential name two tokens: set one of them");
   return options;
 }
 

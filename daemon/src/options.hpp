@@ -30,7 +30,10 @@ struct Options {
   std::string listen_host = "127.0.0.1";
   int listen_port = 8750;  // 0 = any free port (tests read it from the log)
   std::string state_dir = "/var/lib/magcal";
+  // The bearer token: a file, or a systemd credential's name ($CREDENTIALS_DIRECTORY/NAME, for a
+  // unit whose user cannot own a file: DynamicUser=). At most one of the two.
   std::optional<std::string> token_file;
+  std::optional<std::string> token_credential;
   LogLevel log_level = LogLevel::info;
   std::chrono::milliseconds reconnect_max{2000};  // cap of the reopen backoff
   std::chrono::milliseconds stale_after{2000};    // no frame for this long -> device stale

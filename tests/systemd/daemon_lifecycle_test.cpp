@@ -1,7 +1,8 @@
 // What a service manager and an operator do to magcald, on the real binary with real ptys and
 // real HTTP: a port held by another process, a pty reopened after a stop, a listen address in
 // use, the signals a user may send, SIGHUP reloading the token and log level, and the token
-// file's checks (as an unprivileged user, since CI runs as root and root reads anything).
+// file's checks and the token as a systemd credential (as an unprivileged user, since CI runs as
+// root and root reads anything).
 #include <arpa/inet.h>
 #include <fcntl.h>
 #include <gtest/gtest.h>
@@ -319,7 +320,9 @@ TEST(Lifecycle, ATokenFileIsTrimmedRefusedWhenOthersMayWriteItAndWarnedWhenTheyM
       {"  \tspaced-token \r\n", 0600, true, nullptr},
       {"spaced-token\n", 0620, false, "writable by group or others"},
       {"spaced-token\n", 0602, false, "writable by group or others"},
-      {"spaced-token\n", 0640, true, "readable by group or others"},
+      // The advice ends with what works for a service user: 0600 alone would lead to the refusal
+      // of a file that user cannot open (the case below).
+      {"spaced-token\n", 0640, true, "token-credential in magcald.conf"},
       {"   \n", 0600, false, "no token"},
       {"two words\n", 0600, false, "space or control character"},
   };
@@ -348,5 +351,86 @@ TEST(Lifecycle, ATokenFileIsTrimmedRefusedWhenOthersMayWriteItAndWarnedWhenTheyM
       EXPECT_NE(daemon.log_text().find(c.log), std::string::npos) << daemon.log_text();
     else
       EXPECT_EQ(daemon.log_text().find("token file"), std::string::npos) << daemon.log_text();
+  }
+}
+
+// A secret made the usual way (root's, mode 0600) is one a service user cannot open; the packaged
+// unit's DynamicUser= is such a user. The refusal names what works: a systemd credential.
+TEST(Lifecycle, ARootOnlyTokenFileIsRefusedWithTheCredentialAsTheWayOut) {
+  NobodyDir nobody;
+  const fs::path token = nobody.token_file("root-token\n", 0600);
+  ASSERT_EQ(::chown(token.c_str(), 0, 0), 0);
+  DaemonConfig config;
+  config.state_dir = nobody.state;
+  config.command_prefix = kAsNobody;
+  config.args = {"--device", "sim", "--token-file", token.string()};
+  DaemonProcess daemon(config);
+  daemon.start();
+  const auto status = daemon.wait_exit(10s);
+  ASSERT_TRUE(status) << daemon.log_text();
+  EXPECT_EQ(exit_code(*status), 2);
+  const std::string log = daemon.log_text();
+  EXPECT_NE(log.find("Permission denied"), std::string::npos) << log;
+  EXPECT_NE(log.find("uid 65534"), std::string::npos) << log;
+  EXPECT_NE(log.find("LoadCredential="), std::string::npos) << log;
+  EXPECT_NE(log.find("token-credential"), std::string::npos) << log;
+}
+
+// The credential as systemd passes it: a read-only copy in $CREDENTIALS_DIRECTORY that only the
+// service's user may read. Its group bits (an ACL's mask, when systemd grants access by ACL) draw
+// no warning; a credential systemd did not pass, or no credentials directory, refuses the start
+// naming the unit setting that passes it.
+TEST(Lifecycle, ATokenCredentialIsReadFromTheCredentialsDirectoryAndItsAbsenceNamesTheUnitSetting) {
+  NobodyDir nobody;
+  const fs::path credentials = nobody.dir.path() / "credentials";
+  fs::create_directory(credentials);
+  std::ofstream(credentials / "magcal-token") << "credential-token\n";
+  ASSERT_EQ(::chown((credentials / "magcal-token").c_str(), kNobody, kNobody), 0);
+  ASSERT_EQ(::chmod((credentials / "magcal-token").c_str(), 0440), 0);
+  const std::string in_credentials = "CREDENTIALS_DIRECTORY=" + credentials.string();
+  {
+    DaemonConfig config;
+    config.state_dir = nobody.state;
+    config.command_prefix = kAsNobody;
+    config.env = {in_credentials};
+    config.args = {"--device", "sim", "--token-credential", "magcal-token"};
+    DaemonProcess daemon(config);
+    daemon.set_token("credential-token");
+    daemon.start();
+    ASSERT_TRUE(daemon.wait_healthy()) << daemon.log_text();
+    EXPECT_EQ(http_get(daemon.port(), "/status", std::string("credential-token")).status, 200);
+    EXPECT_EQ(http_get(daemon.port(), "/status").status, 401);
+    EXPECT_EQ(daemon.log_text().find("token credential"), std::string::npos) << daemon.log_text();
+    daemon.send_signal(SIGTERM);
+    ASSERT_TRUE(daemon.wait_exit(10s));
+  }
+  struct Case {
+    std::vector<std::string> env;
+    std::vector<std::string> args;
+    const char* log;
+  };
+  const Case cases[] = {
+      {{in_credentials}, {"--token-credential", "other-token"}, "LoadCredential=other-token"},
+      {{}, {"--token-credential", "magcal-token"}, "$CREDENTIALS_DIRECTORY is not set"},
+      {{in_credentials}, {"--token-credential", "../token"}, "not a credential name"},
+      {{in_credentials},
+       {"--token-credential", "magcal-token", "--token-file",
+        (credentials / "magcal-token").string()},
+       "set one of them"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.log);
+    DaemonConfig config;
+    config.state_dir = nobody.state;
+    config.command_prefix = kAsNobody;
+    config.env = c.env;
+    config.args = {"--device", "sim"};
+    config.args.insert(config.args.end(), c.args.begin(), c.args.end());
+    DaemonProcess daemon(config);
+    daemon.start();
+    const auto status = daemon.wait_exit(10s);
+    ASSERT_TRUE(status) << daemon.log_text();
+    EXPECT_EQ(exit_code(*status), 2);
+    EXPECT_NE(daemon.log_text().find(c.log), std::string::npos) << daemon.log_text();
   }
 }
