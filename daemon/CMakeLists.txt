@@ -104,4 +104,19 @@ install(FILES "${PROJECT_SOURCE_DIR}/systemd/99-magcal.rules" DESTINATION lib/ud
 # The unit's Documentation= names both there, and --help names magcald.md (daemon/README.md).
 install(FILES "${PROJECT_SOURCE_DIR}/README.md" DESTINATION ${CMAKE_INSTALL_DOCDIR})
 install(FILES README.md DESTINATION ${CMAKE_INSTALL_DOCDIR} RENAME magcald.md)
+# What those two link to, at the links' paths; README.md's link to daemon/README.md is magcald.md.
+file(STRINGS shipped-docs.txt _magcal_docs REGEX "^[^#]")
+foreach(_doc IN LISTS _magcal_docs)
+  get_filename_component(_dir "${_doc}" DIRECTORY)
+  install(FILES "${PROJECT_SOURCE_DIR}/${_doc}" DESTINATION "${CMAKE_INSTALL_DOCDIR}/${_dir}")
+endforeach()
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS shipped-docs.txt)
+set(_magcal_doc_link [[
+  set(_dir "$ENV{DESTDIR}${CMAKE_INSTALL_PREFIX}/@CMAKE_INSTALL_DOCDIR@/daemon")
+  message(STATUS "Installing: ${_dir}/README.md -> ../magcald.md")
+  file(MAKE_DIRECTORY "${_dir}")
+  file(CREATE_LINK ../magcald.md "${_dir}/README.md" SYMBOLIC)
+]])
+string(CONFIGURE "${_magcal_doc_link}" _magcal_doc_link @ONLY)
+install(CODE "${_magcal_doc_link}")
 install(FILES "${PROJECT_SOURCE_DIR}/systemd/magcal-serial.conf" DESTINATION lib/modules-load.d)

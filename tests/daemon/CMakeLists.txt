@@ -25,11 +25,13 @@ if(SYSTEMD_ANALYZE)
   set_tests_properties(systemd_unit_exposure PROPERTIES LABELS no_sanitizer)
 endif()
 
-# cmake --install lays out bin, unit, udev rule and config (into a scratch DESTDIR), and a
-# second install keeps an edited config.
+# cmake --install lays out bin, unit, udev rule, config and documents (into a scratch DESTDIR),
+# and a second install keeps an edited config.
+# The installed documents' links are checked by check_doc_links.py (python3, a CI dependency).
+find_program(PYTHON3 python3 REQUIRED)
 add_test(NAME daemon_install_layout
   COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY_DIR} -DSOURCE=${PROJECT_SOURCE_DIR}
-          -DOUT=${CMAKE_CURRENT_BINARY_DIR}/install-root
+          -DOUT=${CMAKE_CURRENT_BINARY_DIR}/install-root -DPYTHON3=${PYTHON3}
           -P ${CMAKE_CURRENT_SOURCE_DIR}/check_install.cmake)
 
 # Units from the frames and the autopilot exports' query parameters, end to end.

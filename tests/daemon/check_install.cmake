@@ -20,6 +20,14 @@ foreach(f usr/bin/magcald usr/lib/systemd/system/magcald.service
     message(FATAL_ERROR "not installed: /${f}\n${out}")
   endif()
 endforeach()
+# Every relative link of the installed documents resolves among the installed files.
+execute_process(COMMAND ${PYTHON3} ${SOURCE}/tests/daemon/check_doc_links.py
+                        ${OUT}/usr/share/doc/magcal
+                RESULT_VARIABLE rc OUTPUT_VARIABLE links ERROR_VARIABLE links)
+if(NOT rc EQUAL 0)
+  message(FATAL_ERROR "the installed documents link to files not installed:\n${links}")
+endif()
+message(STATUS "${links}")
 file(READ "${OUT}/usr/lib/systemd/system/magcald.service" unit)
 if(NOT unit MATCHES "\nExecStart=/usr/bin/magcald --config /etc/magcal/magcald.conf\n")
   message(FATAL_ERROR "the installed unit does not start the installed binary with its config")

@@ -5,8 +5,9 @@
 # under scripts/qemu-arm64-run.sh so that help2man can run the arm64 programs.
 # Cached as WORK_DIR/pkg/magcal-<hash>.deb (pkg-arm64/magcal-<hash>_arm64.deb), the hash being
 # that of the tree without tests/, scripts/, .ci/ and the *.md documents below the top but
-# daemon/README.md (the package ships that one as magcald.md, and the top README.md), so editing
-# a test, a CI script or another area's README does not rebuild it. The
+# daemon/README.md (the package ships that one as magcald.md, and the top README.md) and the
+# documents they link to (daemon/shipped-docs.txt), so editing a test, a CI script or a README
+# the package does not ship does not rebuild it. The
 # build goes through ccache when it is installed, and then reuses the objects of any build of the
 # same sources with the same flags (CI's release stage, see scripts/test.sh).
 set -euo pipefail
@@ -23,7 +24,8 @@ work=$(cd "$work" && pwd)
 package_files() {
   (cd "$src" &&
     git ls-files --cached --others --exclude-standard -z -- . ':!tests' ':!scripts' ':!.ci' ':!*/*.md'
-    git ls-files --cached --others --exclude-standard -z -- daemon/README.md)
+    grep -v '^#' daemon/shipped-docs.txt | { mapfile -t shipped
+      git ls-files --cached --others --exclude-standard -z -- daemon/README.md "${shipped[@]}"; })
 }
 # An arm64 package's Depends come from the sysroot: its package list is part of the hash.
 tree_hash=$( (cd "$src" && package_files | xargs -0 sha256sum 2>/dev/null

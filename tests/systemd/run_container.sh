@@ -43,6 +43,13 @@ for f in ./usr/bin/magcald ./usr/bin/magcal ./usr/bin/magcal-sim ./usr/libexec/m
   ./usr/share/man/man1/magcald.1.gz ./usr/share/doc/magcal/magcald.md; do
   grep -qxF "$f" <<<"$contents" || fail "the package lacks $f"
 done
+# Every relative link of the shipped documents resolves among the package's files.
+unpacked=$work/unpacked
+rm -rf "$unpacked"
+dpkg-deb -x "$deb" "$unpacked"
+"$src/tests/daemon/check_doc_links.py" "$unpacked/usr/share/doc/magcal" ||
+  fail "the shipped documents link to files the package lacks"
+rm -rf "$unpacked"
 # Every file:// document the packaged unit names is in the package, as named (not only .gz).
 unit=$(dpkg-deb --fsys-tarfile "$deb" | tar -xOf - ./lib/systemd/system/magcald.service)
 docs=$(grep -o 'file://[^ ]*' <<<"$unit" | sed 's|^file://|.|') ||
@@ -104,6 +111,7 @@ free_port() { python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1
 port=$(free_port)
 port_a=$(free_port)
 port_b=$(free_port)
+port_c=$(free_port)
 sed -i "s/^listen = .*/listen = 127.0.0.1:$port/" "$root/etc/magcal/magcald.conf"
 grep -q "^listen = 127.0.0.1:$port\$" "$root/etc/magcal/magcald.conf" || fail "config has no listen line"
 for name in a b; do
@@ -358,6 +366,28 @@ for name in a b; do
   ct test -d "/var/lib/magcal-magcal-$name/sessions" || fail "instance $name has no state dir of its own"
 done
 is_active magcald || fail "the main unit stopped when the instances started"
+
+step "token as a credential: root-only, passed by LoadCredential="
+# The packaged unit's DynamicUser cannot open a root-only file; systemd reads it and passes a
+# copy. The boot above already started magcald.service with LoadCredential=magcal-token and no
+# /etc/credstore/magcal-token: an absent credential does not stop a unit that names no token.
+# magcald@magcal-c (no bridge) names it; first there is none to pass.
+printf 'listen = 127.0.0.1:%s\ntoken-credential = magcal-token\n' "$port_c" >"$root/etc/magcal/magcal-c.conf"
+ct systemctl start --no-block magcald@magcal-c.service
+wait_for 15 "the missing credential was not refused naming LoadCredential=" sh -c \
+  "nsenter -t $leader -a journalctl -u magcald@magcal-c -b --no-pager | grep -q 'systemd passed none.*LoadCredential=magcal-token'"
+ct systemctl stop magcald@magcal-c.service
+ct systemctl reset-failed magcald@magcal-c.service 2>/dev/null || true
+ct install -d -m 0700 /etc/credstore
+ct sh -c 'umask 077; echo container-token >/etc/credstore/magcal-token'
+[[ $(ct stat -c '%U %a' /etc/credstore/magcal-token) == "root 600" ]] || fail "the credential file is not root's 0600"
+ct systemctl start magcald@magcal-c.service
+wait_for 15 "magcald@magcal-c not active with the credential" is_active magcald@magcal-c
+code() { api -o /dev/null -w '%{http_code}' "$@" "http://127.0.0.1:$port_c/status"; }
+[[ $(code) == 401 ]] || fail "a request without the token was not refused: $(code)"
+[[ $(code -H 'Authorization: Bearer container-token') == 200 ]] ||
+  fail "the credential's token was not taken: $(code -H 'Authorization: Bearer container-token')"
+ct systemctl stop magcald@magcal-c.service
 
 step "persistence across a container reboot"
 ct systemctl poweroff --no-block
