@@ -16,8 +16,8 @@
 namespace {
 
 using magcal::cli::Option;
-using magcal::cli::UsageError;
 using magcal::cli::trim;
+using magcal::cli::UsageError;
 
 struct Settings {
   std::string model = "auto";

@@ -20,6 +20,7 @@
 #include "daemon_harness.hpp"
 #include "magcal/protocol/command.hpp"
 #include "magcal/protocol/frame.h"
+#include "text_files.hpp"
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
@@ -328,8 +329,7 @@ TEST(DeviceApi, ACutSelftestJsonIsSetAsideAtStartAndNotOverwritten) {
     if (entry.path().filename().string().rfind("selftest.json.corrupt-", 0) == 0)
       aside.push_back(entry.path());
   ASSERT_EQ(aside.size(), 1u) << daemon->log_text();
-  std::ifstream in(aside[0]);
-  EXPECT_EQ(std::string(std::istreambuf_iterator<char>(in), {}), cut);
+  EXPECT_EQ(read_text(aside[0]), cut);
   const std::string logged = file.string() + " is damaged; set aside as " + aside[0].string();
   EXPECT_NE(daemon->log_text().find(logged), std::string::npos) << daemon->log_text();
   const auto device = daemon->get("/device");
@@ -436,8 +436,7 @@ TEST(DeviceApi, AnUnreadablePendingSelftestJsonIsNotWrittenOverAndLosesNoEntry) 
   const auto first = daemon.post("/selftest");
   ASSERT_EQ(first.status, 200) << first.body;
   EXPECT_TRUE(first.json()["session_id"].is_null());
-  std::ifstream in(pending);
-  EXPECT_EQ(std::string(std::istreambuf_iterator<char>(in), {}), kept);
+  EXPECT_EQ(read_text(pending), kept);
   EXPECT_NE(daemon.log_text().find("cannot read " + pending.string()), std::string::npos)
       << daemon.log_text();
 
