@@ -19,6 +19,7 @@
 
 #include "daemon_harness.hpp"
 #include "daemon_on.hpp"
+#include "fault_support.hpp"
 #include "text_files.hpp"
 
 using namespace std::chrono_literals;
@@ -157,7 +158,7 @@ TEST(OlderSessionSamples, AreServedAsTheirFileHoldsThemInBoundedMemory) {
   const auto file = write_two_sessions(state.path(), 300'000);
   const std::string text = read_text(file);
   PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path(), magcal::faults::rss_measuring_env());
   const std::size_t before_kb = peak_rss_kb(daemon->pid());
   const auto reply = daemon->get("/sessions/20261201-120000-1/samples");
   ASSERT_EQ(reply.status, 200) << reply.body.substr(0, 300);
@@ -165,8 +166,11 @@ TEST(OlderSessionSamples, AreServedAsTheirFileHoldsThemInBoundedMemory) {
   EXPECT_EQ(header_of(reply, "X-Magcal-Samples-Next"), "300000");
   EXPECT_EQ(header_of(reply, "X-Magcal-Session"), "20261201-120000-1");
   const std::size_t grown_kb = peak_rss_kb(daemon->pid()) - before_kb;
-  EXPECT_LT(grown_kb, text.size() / 1024 / 4)
-      << "peak RSS grew by " << grown_kb << " kB for a " << text.size() / 1024 << " kB file";
+  // ASan's own records of each block weigh on RSS too (kUnderAsan): a looser bound there, still
+  // well under the file that a whole read would add.
+  const std::size_t bound_kb = text.size() / 1024 / (magcal::faults::kUnderAsan ? 2 : 4);
+  EXPECT_LT(grown_kb, bound_kb) << "peak RSS grew by " << grown_kb << " kB for a "
+                                << text.size() / 1024 << " kB file";
 
   // One row edited into garbage: refused before the first byte, as a cut file is.
   const std::size_t row = text.find('\n', text.size() / 2) + 1;
