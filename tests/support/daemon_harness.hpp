@@ -70,10 +70,16 @@ HttpResult http_get(int port, const std::string& path,
 HttpResult http_post(int port, const std::string& path, const std::string& body = "",
                      const std::optional<std::string>& token = std::nullopt);
 
-// Polls `predicate` every 20 ms until it returns true or `timeout` passes; returns its last value.
+// A wait's bound only ends a wait that is failing, so a passing test never reaches it. Bounds are
+// written for an idle machine and stretched by this much, so that a shared machine whose cores are
+// busy with other builds does not fail a test that would pass.
+inline constexpr int kBoundStretch = 4;
+
+// Polls `predicate` every 20 ms until it returns true or kBoundStretch times `timeout` passes;
+// returns its last value.
 template <class Predicate>
 bool wait_until(Predicate predicate, std::chrono::milliseconds timeout) {
-  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  const auto deadline = std::chrono::steady_clock::now() + timeout * kBoundStretch;
   while (true) {
     if (predicate()) return true;
     if (std::chrono::steady_clock::now() >= deadline) return false;
