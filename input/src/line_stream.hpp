@@ -1,0 +1,115 @@
+// The reader's one buffer: lines cut out of a source's bytes and fed to the reader where they
+// lie. Inline, so that each source's read loop holds the line loop and the reader's fast path.
+// Internal to input/.
+#pragma once
+
+#include <algorithm>
+#include <cstddef>
+#include <cstring>
+#include <memory>
+#include <string>
+#include <string_view>
+
+#include "magcal/input/sample_file.hpp"
+#include "plain_line.hpp"
+#include "sample_reader.hpp"
+
+namespace magcal::input::detail {
+
+// Feeds a reader line by line from a source read into one buffer of kMaxLineBytes: a line is
+// handed on as a view into the buffer, an unfinished one moved to the front before the next
+// read. Nothing grows with the input. `read_some(into, room)` returns the bytes it put there, 0
+// at the end, and throws SampleFileError on a read error.
+class LineStream {
+ public:
+  explicit LineStream(SampleFileReader& reader)
+      // kLineSlackBytes after the last byte a line can hold: parse_plain_line reads there.
+      // Not zeroed as a whole (256 KiB, a memset and 64 page faults for a file of a few
+      // lines): run() zeroes the slack after each read's bytes, the only unwritten bytes read.
+      : reader_(reader), buffer_(new char[kMaxLineBytes + kLineSlackBytes]) {}
+
+  template <typename ReadSome>
+  void run(ReadSome&& read_some) {
+    std::size_t held = 0;  // bytes of an unfinished line at the front of the buffer
+    bool bom_checked = false;
+    while (true) {
+      const std::size_t got = read_some(buffer_.get() + held, kMaxLineBytes - held);
+      std::memset(buffer_.get() + held + got, 0, kLineSlackBytes);
+      const bool at_end = got == 0;
+      std::string_view data(buffer_.get(), held + got);
+      if (!bom_checked) {
+        if (data.size() < 3 && !at_end) {  // too little yet to tell
+          held = data.size();
+          continue;
+        }
+        bom_checked = true;
+        // A UTF-8 byte order mark (spreadsheet CSV exports write one) would glue onto the
+        // first name.
+        if (data.substr(0, 3) == "\xEF\xBB\xBF") data.remove_prefix(3);
+      }
+      std::size_t start = 0;
+      while (true) {
+        const std::size_t end = data.find('\n', start);
+        if (end == std::string_view::npos) break;
+        line(data.substr(start, end - start));
+        start = end + 1;
+      }
+      std::string_view rest = data.substr(start);
+      if (at_end) {
+        if (!rest.empty()) line(rest);
+        return;
+      }
+      if (rest.size() == kMaxLineBytes) {  // no newline in a whole buffer
+        too_long();
+        rest = {};
+      }
+      // memmove's source may not be null even for 0 bytes, and an emptied view's is.
+      if (!rest.empty()) std::memmove(buffer_.get(), rest.data(), rest.size());
+      held = rest.size();
+    }
+  }
+
+ private:
+  void line(std::string_view text) {
+    ++line_number_;
+    if (discarding_) {  // the end of a line too long to hold, already counted
+      discarding_ = false;
+      return;
+    }
+    try {
+      reader_.feed(text, line_number_);
+    } catch (const SampleFileError& error) {
+      throw with_binary_hint(error, text);
+    }
+  }
+
+  // The error path only: a line of this error holding control bytes (NUL, ...) is most likely
+  // a binary bridge capture given as text, whose "is not a number" says nothing of what to do.
+  SampleFileError with_binary_hint(const SampleFileError& error, std::string_view text) const {
+    const bool control = std::any_of(text.begin(), text.end(), [](char c) {
+      const auto byte = static_cast<unsigned char>(c);
+      return (byte < 0x20 && c != '\t' && c != '\r') || byte == 0x7f;
+    });
+    if (error.line() != line_number_ || !control) return error;
+    return SampleFileError(error.line(),
+                           std::string(error.what()) +
+                               "; the line holds bytes that are not text: this looks like a "
+                               "binary capture of the bridge",
+                           true);
+  }
+
+  // A full buffer without a newline: malformed, or skipped up to its newline with skip_bad.
+  void too_long() {
+    if (discarding_) return;
+    reader_.skip_or_throw(line_number_ + 1, "longer than " + std::to_string(kMaxLineBytes) +
+                                                " bytes, not a sample line");
+    discarding_ = true;
+  }
+
+  SampleFileReader& reader_;
+  std::unique_ptr<char[]> buffer_;
+  std::size_t line_number_ = 0;
+  bool discarding_ = false;  // inside a line too long to hold
+};
+
+}  // namespace magcal::input::detail

@@ -1,0 +1,178 @@
+// What the lines before the data say of the file: the header (its columns, its width against
+// the first data line, its unit, its repeats in joined files) and the "# chip:" comment.
+#include <algorithm>
+#include <string>
+
+#include "column_names.hpp"
+#include "numbers.hpp"
+#include "sample_reader.hpp"
+#include "text_fields.hpp"
+
+namespace magcal::input::detail {
+
+namespace {
+
+constexpr char kHeaderMismatchAdvice[] =
+    ": its names cannot be matched to the fields; choose the columns by number with --columns";
+
+}  // namespace
+
+void SampleFileReader::take_chip_comment(std::string_view comment, std::size_t line_number) {
+  if (!comment.starts_with(kChipCommentPrefix)) return;
+  std::string_view name = trim(comment.substr(kChipCommentPrefix.size()));
+  ChipSource source = ChipSource::device;
+  if (const auto open = name.rfind(" ("); open != std::string_view::npos && name.ends_with(')')) {
+    if (const auto said = parse_chip_source(name.substr(open + 2, name.size() - open - 3))) {
+      source = *said;
+      name = trim(name.substr(0, open));
+    }
+  }
+  const std::string line = "line " + std::to_string(line_number);
+  if (chip_line_ != 0 && name != file_.chip) {
+    throw SampleFileError(line_number, line + " names the chip " + in_quotes(name) + ", line " +
+                                           std::to_string(chip_line_) + " " +
+                                           in_quotes(file_.chip) +
+                                           ": one file's samples are of one chip (files of "
+                                           "two sensors joined?)");
+  }
+  if (chip_line_ == 0 && first_data_line_ != 0) {
+    file_.warnings.push_back(line + " names the chip " + in_quotes(name) +
+                             " after data lines (from line " + std::to_string(first_data_line_) +
+                             "), taken as that chip's too");
+  }
+  if (chip_line_ == 0) chip_line_ = line_number;
+  file_.chip = std::string(name);
+  file_.chip_source = std::max(file_.chip_source, source);  // identified only if all say so
+}
+
+void SampleFileReader::take_header(std::size_t line_number, std::string_view text) {
+  const std::vector<std::string> names = header_names(text, semicolon_separated_ ? ';' : ',');
+  file_.header = names;
+  header_line_ = line_number;
+  if (options_.columns.empty()) {
+    if (const auto columns = named_columns(names)) {
+      file_.columns = *columns;
+      columns_known_ = true;
+      header_chose_columns_ = true;
+      return;
+    }
+    // The default columns are chosen on the first data line; warn_if_other_sensor then.
+    return;
+  }
+  if (!needs_header_) {
+    warn_if_other_sensor();
+    return;
+  }
+  for (std::size_t i = 0; i < 3; ++i) {
+    const std::string& spec = options_.columns[i];
+    if (is_index_spec(spec)) {
+      file_.columns[i] = std::stoul(spec) - 1;
+      continue;
+    }
+    const auto found = std::find(names.begin(), names.end(), spec);
+    if (found == names.end()) {
+      throw SampleFileError(line_number, "no column named " + in_quotes(spec) +
+                                             "; the header (line " + std::to_string(line_number) +
+                                             ") has: " + list_names(names));
+    }
+    file_.columns[i] = static_cast<std::size_t>(found - names.begin());
+  }
+  columns_known_ = true;
+  header_chose_columns_ = true;
+  warn_if_other_sensor();
+}
+
+void SampleFileReader::take_header_unit() {
+  if (!file_.header || json_keys_) return;
+  const std::vector<std::string>& names = *file_.header;
+  std::array<std::optional<AxisColumn>, 3> named;
+  std::string listed;
+  for (std::size_t i = 0; i < 3; ++i) {
+    if (file_.columns[i] >= names.size()) return;
+    named[i] = unit_named_column(names[file_.columns[i]]);
+    if (!named[i]) return;  // not all named by unit: the header fixes none
+    listed += (i == 0 ? "" : ", ") + names[file_.columns[i]];
+  }
+  const Unit unit = named[0]->unit;
+  const std::string where = "the header (line " + std::to_string(header_line_) + ")";
+  if (named[1]->unit != unit || named[2]->unit != unit)
+    throw SampleFileError(header_line_, where + " names the fitted columns " + listed +
+                                            " in different units: one fit needs one unit");
+  if (file_.unit != Unit::unknown && file_.unit != unit)
+    throw SampleFileError(header_line_, where + " names the fitted columns " + listed + ", in " +
+                                            to_string(unit) + ", but " + file_.unit_source);
+  file_.unit = unit;
+  file_.unit_source = "its header names the columns " + listed;
+}
+
+bool SampleFileReader::repeats_header(std::string_view text, std::size_t line_number) const {
+  if (std::any_of(fields_.begin(), fields_.end(), is_number_token)) return false;
+  const std::vector<std::string> names = header_names(text, semicolon_separated_ ? ';' : ',');
+  if (names == *file_.header) return true;
+  const std::optional<Unit> unit = fitted_columns_unit(names);
+  const std::optional<Unit> header_unit = fitted_columns_unit(*file_.header);
+  if (!unit || unit == header_unit) return false;
+  const auto fitted = [&](const std::vector<std::string>& n) {
+    std::string listed;
+    for (std::size_t i = 0; i < 3; ++i)
+      listed += (i == 0 ? "" : ", ") + (file_.columns[i] < n.size() ? n[file_.columns[i]] : "-");
+    return listed;
+  };
+  throw SampleFileError(line_number,
+                        "line " + std::to_string(line_number) + " names the fitted columns " +
+                            fitted(names) + ", in " + to_string(*unit) + ", the header (line " +
+                            std::to_string(header_line_) + ") " + fitted(*file_.header) +
+                            ": one fit needs one unit (files in two units joined?)");
+}
+
+std::optional<Unit> SampleFileReader::fitted_columns_unit(
+    const std::vector<std::string>& names) const {
+  std::optional<Unit> unit;
+  for (std::size_t i = 0; i < 3; ++i) {
+    if (file_.columns[i] >= names.size()) return std::nullopt;
+    const auto named = unit_named_column(names[file_.columns[i]]);
+    if (!named || (unit && named->unit != *unit)) return std::nullopt;
+    unit = named->unit;
+  }
+  return unit;
+}
+
+bool SampleFileReader::header_width_matches() const {
+  std::size_t name_count = file_.header->size();
+  std::size_t field_count = fields_.size();
+  if (name_count > 0 && file_.header->back().empty()) --name_count;
+  if (field_count > 0 && fields_.back().empty()) --field_count;
+  return name_count == field_count;
+}
+
+std::string SampleFileReader::header_width_problem(std::size_t line_number) const {
+  return "the header (line " + std::to_string(header_line_) + ") has " +
+         std::to_string(file_.header->size()) + " names but line " + std::to_string(line_number) +
+         ", the first data line, has " + std::to_string(fields_.size()) + " fields";
+}
+
+bool SampleFileReader::header_fits_line(std::size_t line_number) {
+  if (header_width_matches()) return true;
+  const std::string problem = header_width_problem(line_number) + kHeaderMismatchAdvice;
+  if (!options_.skip_bad) throw SampleFileError(line_number, problem);
+  if (header_mismatch_line_ == 0) {
+    header_mismatch_line_ = line_number;
+    header_mismatch_ = problem;
+  }
+  return false;
+}
+
+void SampleFileReader::warn_if_other_sensor() {
+  if (!file_.header) return;
+  const std::vector<std::string>& names = *file_.header;
+  for (std::size_t column : file_.columns) {
+    if (column < names.size() && other_sensor_axis(names[column])) {
+      file_.warnings.push_back("the fitted columns include " + in_quotes(names[column]) +
+                               ", named like another sensor's (accelerometer or gyroscope), "
+                               "not a magnetometer's; choose them with --columns");
+      return;
+    }
+  }
+}
+
+}  // namespace magcal::input::detail

@@ -1,0 +1,347 @@
+// The reader's general way: every line the one-scan parse (plain_line.hpp) leaves, taken by
+// feed_general's steps in order, and the checks of the whole file at its end.
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "column_names.hpp"
+#include "line_forms.hpp"
+#include "magcal/motioncal_format.hpp"
+#include "numbers.hpp"
+#include "sample_reader.hpp"
+#include "text_fields.hpp"
+
+namespace magcal::input::detail {
+namespace {
+
+// MotionCal's magnetometer fields (magcal/motioncal_format.hpp), read in uT.
+constexpr std::array<std::size_t, 3> kMotionCalRawColumns{kMotionCalRawFirstMagnetometerField,
+                                                          kMotionCalRawFirstMagnetometerField + 1,
+                                                          kMotionCalRawFirstMagnetometerField + 2};
+
+}  // namespace
+
+SampleFileReader::SampleFileReader(const SampleFileOptions& options, const SampleChunkSink* sink)
+    : options_(options), sink_(sink) {
+  if (sink_ != nullptr) chunk_.reserve(kScanChunkSamples);
+  if (!options_.columns.empty() && options_.columns.size() != 3) {
+    throw SampleFileError(
+        0, "--columns needs exactly three columns, got " + std::to_string(options_.columns.size()));
+  }
+  for (const std::string& spec : options_.columns) {
+    if (is_index_spec(spec)) {
+      if (spec.size() > 9 || std::stoul(spec) == 0) {
+        throw SampleFileError(
+            0, "column index " + in_quotes(spec) + " is not a 1-based column number");
+      }
+    } else {
+      needs_header_ = true;
+    }
+  }
+  if (!options_.columns.empty() && !needs_header_) resolve_indices();
+}
+
+void SampleFileReader::feed_general(std::string_view line, std::size_t line_number) {
+  const std::string_view written = line;  // a ';' file's line before its commas are read
+  if (semicolon_separated_) {
+    line = with_semicolons_read(line);
+    if (keep_plain_line(line)) return;
+  }
+  std::string_view trimmed = without_timestamp(trim(line));
+  if (trimmed.empty()) return;
+  if (take_own_form(trimmed, line_number)) return;
+  trimmed = detect_semicolons(trimmed);
+  const Record record = take_record_tag(trimmed);
+  if (record == Record::ignored) return;
+  const bool motioncal_raw = record == Record::motioncal_raw;
+  split_fields(trimmed, fields_);
+  if (motioncal_raw && !has_motioncal_fields(line_number)) return;
+  if (read_past_non_data(trimmed, written, line_number, motioncal_raw)) return;
+  if (!check_decimal_commas(trimmed, line_number, motioncal_raw)) return;
+  if (!choose_line_columns(line_number, motioncal_raw)) return;
+  take_sample(line_number, motioncal_raw);
+}
+
+bool SampleFileReader::take_own_form(std::string_view trimmed, std::size_t line_number) {
+  if (trimmed.front() == '#') {
+    take_chip_comment(trimmed, line_number);
+    return true;
+  }
+  if (trimmed.front() == '{') {
+    feed_json(trimmed, line_number);
+    return true;
+  }
+  // Before the ';' test: "X: 1; Y: 2; Z: 3" is a labelled line, not a spreadsheet's.
+  return take_labelled_line(trimmed, line_number);
+}
+
+std::string_view SampleFileReader::detect_semicolons(std::string_view trimmed) {
+  if (!semicolon_separated_ && field_count_ == 0 && trimmed.find(';') != std::string_view::npos) {
+    semicolon_separated_ = true;
+    return with_semicolons_read(trimmed);
+  }
+  return trimmed;
+}
+
+SampleFileReader::Record SampleFileReader::take_record_tag(std::string_view& trimmed) {
+  const auto tag = record_tag(trimmed);
+  if (!tag) return Record::untagged;
+  if (*tag != "Raw") {
+    ++file_.ignored_lines;
+    return Record::ignored;
+  }
+  trimmed.remove_prefix(tag->size() + 1);
+  return Record::motioncal_raw;
+}
+
+bool SampleFileReader::has_motioncal_fields(std::size_t line_number) {
+  if (fields_.size() == kMotionCalRawFields) return true;
+  skip_or_throw(line_number, "a MotionCal Raw: line has " + std::to_string(kMotionCalRawFields) +
+                                 " fields, this one " + std::to_string(fields_.size()));
+  return false;
+}
+
+bool SampleFileReader::read_past_non_data(std::string_view trimmed, std::string_view written,
+                                          std::size_t line_number, bool motioncal_raw) {
+  // Before the first sample only: after it, such a line is a bad data line as any other.
+  const bool before_data = field_count_ == 0 && first_labelled_line_ == 0 && !json_keys_;
+  if (!motioncal_raw && before_data && is_banner_line(trimmed)) {
+    ++file_.ignored_lines;
+    return true;
+  }
+  if (state_ == ReaderState::expecting_first_line)
+    return read_past_first_line(written, line_number);
+  if (file_.header && !motioncal_raw &&
+      repeats_header(without_timestamp(trim(written)), line_number)) {
+    ++file_.ignored_lines;
+    return true;
+  }
+  return false;
+}
+
+bool SampleFileReader::read_past_first_line(std::string_view written, std::size_t line_number) {
+  const auto numbers = std::count_if(fields_.begin(), fields_.end(), is_number_token);
+  if (numbers == 0) {
+    state_ = ReaderState::expecting_data;
+    take_header(line_number, without_timestamp(trim(written)));
+    return true;
+  }
+  // A logger's metadata line before the header is one "key,value" pair ("Fs,50.00",
+  // "Initialization time,60"; "Fs;50,00" in a ';' file); any other line with too few
+  // numbers is a bad sample, and says so (or is skipped with skip_bad).
+  if (numbers < 3 &&
+      is_key_value_pair(without_timestamp(trim(written)), semicolon_separated_ ? ';' : ',')) {
+    ++file_.ignored_lines;
+    return true;
+  }
+  state_ = ReaderState::expecting_data;
+  if (needs_header_) {
+    throw SampleFileError(line_number,
+                          "line " + std::to_string(line_number) +
+                              ": --columns names columns but the file has no header line "
+                              "before its first data line (this line holds numbers)");
+  }
+  return false;
+}
+
+bool SampleFileReader::check_decimal_commas(std::string_view trimmed, std::size_t line_number,
+                                            bool motioncal_raw) {
+  if (motioncal_raw || semicolon_separated_) return true;
+  // A property of the file, so an error even with skip_bad: every line would be misread.
+  if (field_count_ == 0 && uses_decimal_commas(trimmed)) {
+    throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " +
+                                           decimal_commas_problem(trimmed));
+  }
+  // A later line with decimal commas among decimal points: named as such, not as a field
+  // count, nor read as wrong numbers when its count happens to be right ("1,5 2,5 3,5" in a
+  // file of six fields). The fast path leaves every such line here (parse_plain_line); one
+  // without a comma cannot be one.
+  if (field_count_ != 0 && trimmed.find(',') != std::string_view::npos &&
+      uses_decimal_commas(trimmed)) {
+    skip_or_throw(line_number, decimal_commas_problem(trimmed));
+    return false;
+  }
+  return true;
+}
+
+bool SampleFileReader::choose_line_columns(std::size_t line_number, bool motioncal_raw) {
+  if (!columns_known_ && motioncal_raw && options_.columns.empty()) {
+    file_.columns = kMotionCalRawColumns;
+    columns_known_ = true;
+  }
+  // Before the sample is parsed: fields the header's names cannot be matched to would be
+  // read as the wrong axes.
+  if (field_count_ == 0 && header_chose_columns_ && !motioncal_raw &&
+      !header_fits_line(line_number)) {
+    ++file_.skipped_lines;  // only reached with skip_bad
+    return false;
+  }
+  if (!columns_known_ && !choose_default_columns(line_number)) {
+    ++file_.skipped_lines;  // only reached with skip_bad
+    return false;
+  }
+  return true;
+}
+
+void SampleFileReader::take_sample(std::size_t line_number, bool motioncal_raw) {
+  std::string problem;
+  Eigen::Vector3d sample;
+  if (!parse_sample(sample, problem)) {
+    if (options_.skip_bad) {
+      ++file_.skipped_lines;
+      return;
+    }
+    throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " + problem);
+  }
+  // After the sample's own checks, whose messages say more ("too few fields").
+  if (field_count_ != 0 && fields_.size() != field_count_) {
+    skip_or_throw(line_number, std::to_string(fields_.size()) +
+                                   " fields where the data lines have " +
+                                   std::to_string(field_count_) + " (as line " +
+                                   std::to_string(first_data_line_) + ", the first)");
+    return;
+  }
+  if (field_count_ == 0) take_first_data_line(line_number, motioncal_raw);
+  if (motioncal_raw && options_.columns.empty()) {
+    sample /= kMotionCalRawPerMicrotesla;  // a division: -51 becomes the double nearest -5.1
+    ++file_.microtesla_samples;
+  }
+  keep(sample);
+}
+
+void SampleFileReader::take_first_data_line(std::size_t line_number, bool motioncal_raw) {
+  if (file_.header && !header_chose_columns_ && !motioncal_raw && !header_width_matches())
+    file_.warnings.push_back(header_width_problem(line_number));
+  field_count_ = fields_.size();
+  // The columns are known from here on (the data lines' count is set).
+  first_three_columns_ = file_.columns == std::array<std::size_t, 3>{0, 1, 2};
+  first_data_line_ = line_number;
+}
+
+std::string SampleFileReader::decimal_commas_problem(std::string_view line) const {
+  return in_quotes(line) + " is written with decimal commas, which would read as " +
+         std::to_string(fields_.size()) +
+         " fields; save the file with decimal points, or with ';' between the fields (then its "
+         "commas are read as decimal points)";
+}
+
+void SampleFileReader::skip_or_throw(std::size_t line_number, const std::string& problem) {
+  if (options_.skip_bad) {
+    ++file_.skipped_lines;
+    return;
+  }
+  throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " + problem);
+}
+
+SampleFile SampleFileReader::finish() {
+  if (!pending_.empty()) settle_main_tag(std::nullopt);  // no tag on two lines: all kept
+  // Every line the header was compared with was skipped for its width: none can be read.
+  if (header_mismatch_line_ != 0 && field_count_ == 0 && file_.labelled_samples == 0) {
+    throw SampleFileError(header_mismatch_line_,
+                          header_mismatch_ + " (nor has any later line as many fields)");
+  }
+  if (needs_header_ && !file_.header && !json_keys_) {  // JSON lines name their keys
+    throw SampleFileError(0, "--columns names columns but the file has no header line");
+  }
+  if (sink_ == nullptr) {
+    file_.sample_count = file_.samples.size();
+  } else if (!chunk_.empty()) {
+    hand_on_chunk();
+  }
+  if (file_.microtesla_samples > 0 && file_.microtesla_samples != file_.sample_count) {
+    throw SampleFileError(
+        0, "the file mixes " + std::to_string(file_.microtesla_samples) +
+               " MotionCal Raw: lines (0.1 uT each) with " +
+               std::to_string(file_.sample_count - file_.microtesla_samples) +
+               " data lines of another form, whose unit is not known: one fit needs one unit");
+  }
+  check_labelled_forms();
+  if (file_.microtesla_samples > 0) {
+    file_.unit = Unit::microtesla;
+    file_.unit_source = "MotionCal Raw: lines carry 0.1 uT, read in uT";
+  }
+  // A header before labelled lines (a sketch's banner, "HMC5883 Magnetometer Test") names no
+  // column of theirs, so no unit either.
+  if (file_.labelled_samples == 0) take_header_unit();
+  return std::move(file_);
+}
+
+std::string_view SampleFileReader::with_semicolons_read(std::string_view line) {
+  semicolon_line_.assign(line);
+  for (char& c : semicolon_line_) {
+    if (c == ';') c = ' ';
+    if (c == ',') c = '.';
+  }
+  semicolon_line_.append(kLineSlackBytes, '\0');
+  return std::string_view(semicolon_line_).substr(0, line.size());
+}
+
+void SampleFileReader::resolve_indices() {
+  for (std::size_t i = 0; i < 3; ++i) file_.columns[i] = std::stoul(options_.columns[i]) - 1;
+  columns_known_ = true;
+}
+
+bool SampleFileReader::choose_default_columns(std::size_t line_number) {
+  std::size_t found = 0;
+  std::array<std::size_t, 3> chosen{};
+  for (std::size_t i = 0; i < fields_.size() && found < 3; ++i) {
+    if (is_number_token(fields_[i])) chosen[found++] = i;
+  }
+  if (found < 3) {
+    if (options_.skip_bad) return false;
+    std::string problem =
+        fields_.size() < 3
+            ? "too few fields (" + std::to_string(fields_.size()) + "), a sample needs 3"
+            : "only " + std::to_string(found) + " of its fields are numbers, a sample needs 3";
+    for (std::string_view field : fields_) {
+      if (!is_number_token(field)) {
+        problem += "; " + in_quotes(field) + " is not a number";
+        break;
+      }
+    }
+    throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " + problem);
+  }
+  file_.columns = chosen;
+  columns_known_ = true;
+  warn_if_other_sensor();
+  return true;
+}
+
+bool SampleFileReader::parse_sample(Eigen::Vector3d& sample, std::string& problem) const {
+  for (std::size_t axis = 0; axis < 3; ++axis) {
+    const std::size_t column = file_.columns[axis];
+    if (column >= fields_.size()) {
+      problem = fields_.size() < 3
+                    ? "too few fields (" + std::to_string(fields_.size()) + "), a sample needs 3"
+                    : "column " + std::to_string(column + 1) + " is beyond the line's " +
+                          std::to_string(fields_.size()) + " fields";
+      return false;
+    }
+    const std::string_view text = fields_[column];
+    double value = 0;
+    const NumberKind kind = text.empty() ? NumberKind::not_a_number : parse_number(text, value);
+    if (kind == NumberKind::finite) {
+      sample[static_cast<Eigen::Index>(axis)] = value;
+      continue;
+    }
+    // The error path only: build the message.
+    const std::string where = "field " + std::to_string(column + 1);
+    const std::string quoted_text = " " + in_quotes(text);
+    switch (kind) {
+      case NumberKind::non_finite:
+        problem = where + quoted_text + " is not a finite number";
+        break;
+      case NumberKind::out_of_range:
+        problem = where + quoted_text + " is out of range";
+        break;
+      case NumberKind::not_a_number:
+      case NumberKind::finite:
+        problem = text.empty() ? where + " is empty" : where + quoted_text + " is not a number";
+        break;
+    }
+    return false;
+  }
+  return true;
+}
+
+}  // namespace magcal::input::detail
