@@ -1231,5 +1231,72 @@ TEST(SampleFile, ReadsJsonLines) {
   EXPECT_EQ(skipped.skipped_lines, 2U);
 }
 
+// The general way takes a line by the first of its steps whose form it meets, in one order:
+// timestamp dropped, comment, JSON, labels, a ';' file seen, record tag, banner, header or
+// metadata, decimal commas, columns, sample. Each row is a file where two steps could both take
+// a line, and what the earlier one makes of it.
+TEST(SampleFile, EachLineIsTakenByTheFirstStepWhoseFormItMeets) {
+  struct StepCase {
+    const char* legend;
+    const char* text;
+    std::vector<Eigen::Vector3d> samples;
+    std::size_t ignored_lines;
+    std::size_t header_names;  // 0: no header
+    const char* chip;
+  };
+  const std::vector<StepCase> cases = {
+      {"a timestamp is dropped before the comment is seen",
+       "12:01:02.345 -> # chip: qmc5883l\n1 2 3\n4 5 6\n",
+       {{1, 2, 3}, {4, 5, 6}},
+       0,
+       0,
+       "qmc5883l"},
+      {"a timestamp is dropped before the JSON object is seen",
+       "12:01:02.345 -> {\"mx\": 1, \"my\": 2, \"mz\": 3}\n",
+       {{1, 2, 3}},
+       0,
+       0,
+       ""},
+      {"labels before the ';' test: not a spreadsheet's line",
+       "X: 1; Y: 2; Z: 3\n",
+       {{1, 2, 3}},
+       0,
+       0,
+       ""},
+      {"the ';' test before the header's: its names split on ';'",
+       "mx;my;mz\n1,5;2,5;3,5\n",
+       {{1.5, 2.5, 3.5}},
+       0,
+       3,
+       ""},
+      {"a banner before the first line's header test",
+       "Max Value: 800.00 uT\nx,y,z\n1,2,3\n",
+       {{1, 2, 3}},
+       1,
+       3,
+       ""},
+      {"a metadata pair before the header, the header again after the data",
+       "Fs,50.00\nx,y,z\n1,2,3\nx,y,z\n4,5,6\n",
+       {{1, 2, 3}, {4, 5, 6}},
+       2,
+       3,
+       ""},
+      {"Raw: lines by MotionCal's columns, in uT, their commas no decimal commas",
+       "Raw:1,2,3,4,5,6,70,80,90\nRaw:1,2,3,4,5,6,-10,0,10\n",
+       {{7, 8, 9}, {-1, 0, 1}},
+       0,
+       0,
+       ""},
+  };
+  for (const StepCase& row : cases) {
+    SCOPED_TRACE(row.legend);
+    const SampleFile file = read(row.text);
+    EXPECT_EQ(file.samples, row.samples);
+    EXPECT_EQ(file.ignored_lines, row.ignored_lines);
+    EXPECT_EQ(file.header ? file.header->size() : 0U, row.header_names);
+    EXPECT_EQ(file.chip, row.chip);
+  }
+}
+
 }  // namespace
 }  // namespace magcal::input
