@@ -591,7 +591,7 @@ namespace {
 // Files as people have them: loggers' metadata before the header, other sensors' columns,
 // serial-monitor copies, JSON lines.
 TEST(SampleFile, SkipsLoggerMetadataBeforeTheHeaderAndCountsIt) {
-  // The head of the QMC5883L capture that the issue quotes.
+  // The head of a QMC5883L capture as its logger writes it: metadata lines, then the header.
   const std::string text = "Fs,50.00\nInitialization time,60\nmx,my,mz\n1,2,3\n4,5,6\n";
   const SampleFile plain = read(text);
   ASSERT_EQ(plain.samples.size(), 2U);
