@@ -149,6 +149,26 @@ async function startDaemon(name, extraArgs = [], again = null, simExtra = '', de
   return { base, port, stateDir, stop };
 }
 
+// magcal-sim on a pty (a bridge the test can freeze with SIGSTOP and kill): resolves to {sim,
+// ptyPath} once it has named its pty on its first line; stopped (thawed first) at the end.
+async function spawnPtySim(args) {
+  const sim = spawn(magcalSim, ['--pty', ...args], { stdio: ['ignore', 'pipe', 'ignore'] });
+  daemons.push(sim);
+  cleanups.push(() => {
+    sim.kill('SIGCONT');
+    sim.kill('SIGTERM');
+  });
+  const ptyPath = await new Promise((resolve, reject) => {
+    let out = '';
+    sim.stdout.on('data', (chunk) => {
+      out += chunk;
+      if (out.includes('\n')) resolve(out.split('\n')[0].trim());
+    });
+    sim.on('exit', (code) => reject(new Error(`magcal-sim exited (${code}) before naming its pty`)));
+  });
+  return { sim, ptyPath };
+}
+
 async function apiJson(base, pathname, headers = {}) {
   const response = await fetch(base + pathname, { headers });
   if (!response.ok) throw new Error(`GET ${pathname}: HTTP ${response.status}`);
@@ -939,20 +959,7 @@ async function historyRowFollows(page, base) {
 // is asked for, the "sensor now" glyph and the map marker are not shown as current, and the live
 // panel says so before its advice.
 async function partDeviceGone(context) {
-  const sim = spawn(magcalSim, ['--pty', '--rate', '160'], { stdio: ['ignore', 'pipe', 'ignore'] });
-  daemons.push(sim);
-  cleanups.push(() => {
-    sim.kill('SIGCONT');
-    sim.kill('SIGTERM');
-  });
-  const ptyPath = await new Promise((resolve, reject) => {
-    let out = '';
-    sim.stdout.on('data', (chunk) => {
-      out += chunk;
-      if (out.includes('\n')) resolve(out.split('\n')[0].trim());
-    });
-    sim.on('exit', (code) => reject(new Error(`magcal-sim exited (${code}) before naming its pty`)));
-  });
+  const { sim, ptyPath } = await spawnPtySim(['--rate', '160']);
   const { base } = await startDaemon('gone', ['--stale-after', '1'], null, '', ptyPath);
   const page = await context.newPage();
   const problems = watchPage(page, 'gone');
@@ -1272,20 +1279,7 @@ async function partDevice(context) {
   await paced.stop();
 
   // A bridge that stops answering: magcal-sim on a pty, frozen with SIGSTOP after it identified.
-  const sim = spawn(magcalSim, ['--pty', '--rate', '75', '--gain', '2'], { stdio: ['ignore', 'pipe', 'ignore'] });
-  daemons.push(sim);
-  cleanups.push(() => {
-    sim.kill('SIGCONT');
-    sim.kill('SIGTERM');
-  });
-  const ptyPath = await new Promise((resolve, reject) => {
-    let out = '';
-    sim.stdout.on('data', (chunk) => {
-      out += chunk;
-      if (out.includes('\n')) resolve(out.split('\n')[0].trim());
-    });
-    sim.on('exit', (code) => reject(new Error(`magcal-sim exited (${code}) before naming its pty`)));
-  });
+  const { sim, ptyPath } = await spawnPtySim(['--rate', '75', '--gain', '2']);
   const frozen = await startDaemon('frozen', [], null, '', ptyPath);
   await waitFor('the bridge identified', async () => (await apiJson(frozen.base, '/status')).device.bridge !== null, 20000, 200);
   const f = await openDevicePage(context, frozen.base, 'frozen', '401|404|409|504');
