@@ -25,7 +25,8 @@
 // Part 5 (device): the device panel shows GET /device, changes the rate (seen in the frames'
 // rate), is disabled while collecting, and runs the self-test: pass on the healthy simulator, fail
 // with the reason on a stuck axis, 501 on a QMC5883L and 504 from a frozen bridge said plainly;
-// a simulated rate the chip lacks is said to be simulated; axe in the light and the dark scheme.
+// one run with no session is said to be pending until a session takes it; a simulated rate the
+// chip lacks is said to be simulated; axe in the light and the dark scheme.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
@@ -1172,8 +1173,31 @@ async function partDevice(context) {
   check(await page.evaluate(() => document.activeElement && document.activeElement.id) === 'device-apply',
         'device: the focus stays on Apply after its request');
 
+  // A self-test with no session waits for the next one: the panel says so, also from GET /device
+  // after a reload, and once a session starts it names the session that took it.
+  const pending = await selfTestFromPage(page);
+  await waitFor('the pending self-test on the panel', async () => (await data(page, '#selftest-kept', 'pending')) === '1');
+  const waiting = await text(page, '#selftest-kept');
+  const limitsLine = await text(page, '#selftest-limits');
+  check(pending.status === 200 && pending.body.session_id === null && /^A self-test is waiting for the next session on /.test(waiting) &&
+            waiting.includes(pending.body.bridge.path) && /waiting for the next session/.test(limitsLine),
+        `device: a self-test with no session is said to be pending ("${waiting}"; "${limitsLine}")`);
+  await page.reload();
+  await waitFor('the pending self-test after a reload', async () => (await data(page, '#selftest-kept', 'pending')) === '1');
+  const reloaded = await text(page, '#selftest-kept');
+  check(reloaded === waiting && (await deviceNow(base)).pending_self_tests.length === 1,
+        `device: after a reload the pending self-test comes from GET /device ("${reloaded}")`);
+  await waitFor('the controls after the reload', async () => !(await page.locator('#device-apply').isDisabled()));
+
   await page.click('#start');
   await waitFor('collecting', async () => (await text(page, '#state')) === 'collecting');
+  const sessionId = (await apiJson(base, '/status')).session.id;
+  await waitFor('the session to take the self-test', async () => (await data(page, '#selftest-kept', 'pending')) === '0', 10000);
+  const taken = await text(page, '#selftest-kept');
+  const afterStart = await deviceNow(base);
+  check(taken.startsWith(`Session ${sessionId} keeps a self-test (pass at `) && afterStart.pending_self_tests.length === 0 &&
+            afterStart.self_tests.length === 1 && afterStart.self_tests[0].session_id === sessionId,
+        `device: once a session starts, the pending self-test is the session's ("${taken}")`);
   // The frames' rate as the daemon measures it: within 15 % of the new rate, far from the old.
   const measured = await waitFor(`the session's rate near ${newRate} Hz`, async () => {
     const session = (await apiJson(base, '/status')).session;

@@ -2,14 +2,18 @@
 // range), controls for the rate and the range offering only the values the daemon says the chip
 // has (`supported`), and the chip's self-test (POST /selftest) with its readings, limits, pass or
 // fail and the reasons. The rate and range change only between sessions (the daemon answers 409
-// while one collects), so the controls are disabled then and say why.
+// while one collects), so the controls are disabled then and say why. A self-test run between
+// sessions waits for the next one (/device `pending_self_tests`): the panel says so until a
+// session takes it, then names the session that keeps it.
 import { api } from './api.js';
-import { $, escapeHtml, keepFocus, setText } from './format.js';
+import { $, clockTime, escapeHtml, keepFocus, setText } from './format.js';
 
 let device = null;    // the last GET /device (or /device/config) answer
 let bridgeKey = null; // what /status said about the bridge when `device` was fetched
 let busy = false;     // a device request is in flight
-let view = { reachable: false, collecting: false, connected: false };
+let loading = false;  // a GET /device is in flight
+let sessionKey = null; // the session /status named when `device` was fetched
+let view = { reachable: false, collecting: false, connected: false, session: null };
 
 // Plain words for the daemon's error codes (web/API.md "Device"); its own message follows.
 const PLAIN = {
@@ -49,19 +53,26 @@ function say(what, error) {
 }
 
 // On every status: refetch /device when the bridge's identity changed (a connect, a change from
-// here or elsewhere); keep the controls in step with the state.
+// here or elsewhere) or a session started (it takes the pending self-tests of its bridge); keep
+// the controls in step with the state.
 export function onStatus(status) {
   const d = status.device || {};
   view.collecting = status.state === 'collecting';
   view.connected = Boolean(d.connected);
+  view.session = status.session || null;
   const key = `${d.connected ? 'on' : 'off'} ${JSON.stringify(d.bridge ?? null)}`;
+  const session = status.session ? status.session.id : '';
   if (key !== bridgeKey && !busy) {
     bridgeKey = key;
+    sessionKey = session;
     if (d.connected) load();
     else {
       device = null;
       render();
     }
+  } else if (d.connected && device && !busy && !loading && (session !== sessionKey || takesPending())) {
+    sessionKey = session;
+    load(false);
   }
   // "A session is collecting" stops being true when it stops.
   if (!view.collecting && $('device-message').dataset.code === 'COLLECTING') say('', null);
@@ -73,7 +84,18 @@ export function onConnection(reachable) {
   renderControls();
 }
 
-async function load() {
+// The collecting session's bridge has self-tests pending, which its start takes: /status can
+// name the session before the daemon has moved them, so /device is asked again until it has.
+function takesPending() {
+  if (!view.collecting || !device || !view.session || !Array.isArray(device.pending_self_tests)) return false;
+  const bridge = JSON.stringify(view.session.bridge ?? null);
+  return device.pending_self_tests.some((test) => JSON.stringify(test.bridge ?? null) === bridge);
+}
+
+// `clear`: a good answer ends the message shown (an earlier /device failure); a refetch for the
+// self-tests leaves a message about something else in place.
+async function load(clear = true) {
+  loading = true;
   try {
     const response = await api('/device');
     if (!response.ok) {
@@ -84,16 +106,19 @@ async function load() {
     }
     device = await response.json();
     render();
-    say('', null);
+    if (clear) say('', null);
   } catch (_) {
     // the connection state says the daemon is unreachable; the next status retries
     bridgeKey = null;
+  } finally {
+    loading = false;
   }
 }
 
 function render() {
   const panel = $('device-card');
   panel.dataset.chip = device ? device.chip : '';
+  renderKept();
   if (!device) {
     $('device-facts').innerHTML = '';
     fillSelect($('device-rate'), [], null);
@@ -195,10 +220,47 @@ function apply() {
   });
 }
 
+// "pass at 17:48:12" for each test.
+function testsText(tests) {
+  return tests.map((t) => `${t.pass ? 'pass' : 'FAIL'} at ${clockTime(new Date(t.at))}`).join(', ');
+}
+
+// Where the self-tests are kept: those waiting for the next session (per bridge, as the daemon
+// hands them to a session of that bridge only), else the session that keeps them.
+function renderKept() {
+  const el = $('selftest-kept');
+  const pending = device && Array.isArray(device.pending_self_tests) ? device.pending_self_tests : [];
+  const kept = device && Array.isArray(device.self_tests) ? device.self_tests : [];
+  el.dataset.pending = String(pending.length);
+  el.dataset.kept = String(kept.length);
+  const byBridge = new Map();
+  for (const test of pending) {
+    const name = test.bridge ? test.bridge.by_id || test.bridge.path : 'an unknown bridge';
+    byBridge.set(name, [...(byBridge.get(name) || []), test]);
+  }
+  const sentences = [...byBridge].map(([name, tests]) =>
+    `${tests.length === 1 ? 'A self-test is' : `${tests.length} self-tests are`} waiting for the next ` +
+    `session on ${name}, which will keep ${tests.length === 1 ? 'it' : 'them'} (${testsText(tests)}).`);
+  if (sentences.length === 0 && kept.length > 0) {
+    const session = kept[kept.length - 1].session_id;
+    sentences.push(`Session ${session} keeps ${kept.length === 1 ? 'a self-test' : `${kept.length} self-tests`} ` +
+                   `(${testsText(kept)}).`);
+  }
+  setText('selftest-kept', sentences.join(' '));
+}
+
 function selfTest() {
   setText('selftest-verdict', 'running…');
   $('selftest-verdict').dataset.pass = '';
-  return request('self-test', '/selftest', undefined, renderSelfTest).finally(() => {
+  return request('self-test', '/selftest', undefined, (reply) => {
+    renderSelfTest(reply);
+    // Kept as the daemon keeps it: pending between sessions, else with the collecting session.
+    if (device) {
+      const list = reply.session_id ? 'self_tests' : 'pending_self_tests';
+      device[list] = [...(device[list] || []), reply];
+      renderKept();
+    }
+  }).finally(() => {
     if ($('selftest-verdict').textContent === 'running…') setText('selftest-verdict', '');
   });
 }
@@ -224,7 +286,8 @@ function renderSelfTest(reply) {
       `−${high}..−${low} under − bias</caption>` +
       `<tr><th scope="col">axis</th><th scope="col">+ bias</th><th scope="col">− bias</th></tr>${rows}`;
   $('selftest-limits').textContent = `Limits: ${reply.limits.source}. Run at ${reply.at}` +
-                                     `${reply.session_id ? `, kept with session ${reply.session_id}` : ''}; ` +
+                                     `${reply.session_id ? `, kept with session ${reply.session_id}`
+                                                        : ', waiting for the next session'}; ` +
                                      `round trip ${reply.round_trip_ms} ms.`;
   $('selftest-reasons').innerHTML = reply.reasons.map((r) => `<li>${escapeHtml(r)}</li>`).join('');
 }
