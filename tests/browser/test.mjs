@@ -25,8 +25,9 @@
 // Part 5 (device): the device panel shows GET /device, changes the rate (seen in the frames'
 // rate), is disabled while collecting, and runs the self-test: pass on the healthy simulator, fail
 // with the reason on a stuck axis, 501 on a QMC5883L and 504 from a frozen bridge said plainly;
-// one run with no session is said to be pending until a session takes it; a simulated rate the
-// chip lacks is said to be simulated; axe in the light and the dark scheme.
+// one run with no session is said to be pending until a session takes it; a 503 of a stopping
+// daemon is not called "not connected"; a simulated rate the chip lacks is said to be simulated;
+// axe in the light and the dark scheme.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
@@ -1290,7 +1291,7 @@ async function partDevice(context) {
   // A simulator paced at a rate the chip has not (200 Hz on an HMC5883L): GET /device flags it
   // simulated_rate, and the panel and the rate control say so instead of passing it off as the chip's.
   const paced = await startDaemon('paced');
-  const p = await openDevicePage(context, paced.base, 'paced', '401|404|409');
+  const p = await openDevicePage(context, paced.base, 'paced', '401|404|409|503');
   const pacedRate = await text(p.page, '#device-rate-hz');
   const pacedFirst = await p.page.locator('#device-rate option').first().textContent();
   const simulatedText = `${SIM_RATE_HZ} Hz (simulated; the chip has no such rate)`;
@@ -1298,6 +1299,26 @@ async function partDevice(context) {
             pacedFirst === simulatedText && !p.device.supported.rates_hz.includes(SIM_RATE_HZ),
         `device, simulated rate: the panel says "${pacedRate}", the rate control "${pacedFirst}"`,
         JSON.stringify({ pacedRate, pacedFirst, device: p.device }));
+  // A stop of magcald answers a device command 503 DEVICE_UNAVAILABLE, "magcald is stopping: ...";
+  // the page says that, not "not connected". Played by the route with the daemon's words: the test
+  // cannot tell when the page's request has been read by the daemon, and one not yet read when the
+  // stop closes the listener loses its connection instead (tests/daemon, device_e2e_test.cpp,
+  // holds the pty's other end and asserts the daemon's reply).
+  const unavailable = async (message) => {
+    await p.page.route('**/selftest', (route) => route.fulfill({
+      status: 503, contentType: 'application/json',
+      body: JSON.stringify({ error: { code: 'DEVICE_UNAVAILABLE', message } }),
+    }));
+    await selfTestFromPage(p.page);
+    await p.page.unroute('**/selftest');
+    await waitFor('the 503 on the panel', async () => (await text(p.page, '#device-message')).includes(message));
+    return text(p.page, '#device-message');
+  };
+  const stopping = await unavailable('magcald is stopping: the device is closed and self_test was not answered');
+  const unplugged = await unavailable('the device is not connected');
+  check(stopping.startsWith('self-test: The daemon is stopping') && !/not connected/.test(stopping) &&
+            unplugged.startsWith('self-test: The device is not connected.'),
+        `device: a 503 of a stop is said as one ("${stopping}"), an unplugged device as such ("${unplugged}")`);
   check(p.problems.length === 0, 'device, simulated rate: no page errors', p.problems.join('; '));
   await p.page.close();
   await paced.stop();

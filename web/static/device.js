@@ -15,17 +15,26 @@ let loading = false;  // a GET /device is in flight
 let sessionKey = null; // the session /status named when `device` was fetched
 let view = { reachable: false, collecting: false, connected: false, session: null };
 
-// Plain words for the daemon's error codes (web/API.md "Device"); its own message follows.
-const PLAIN = {
-  NOT_SUPPORTED: 'Not supported by this device.',
-  BRIDGE_TIMEOUT: 'The bridge did not answer in time: check its USB cable and power, then try again.',
-  DEVICE_UNAVAILABLE: 'The device is not connected.',
-  NO_SENSOR: 'The bridge answers but no sensor does: check the sensor\'s wiring.',
-  COLLECTING: 'A session is collecting: the rate and range change only between sessions. Stop it first.',
-  UNSUPPORTED_VALUE: 'The chip does not have that value.',
-  BRIDGE_ERROR: 'The bridge refused the command.',
-  NETWORK: 'The daemon did not answer.',
-};
+// Plain words for the daemon's error codes (web/API.md "Device"), the first row whose code and
+// message (when given) match; the daemon's own message follows them.
+const PLAIN = [
+  ['NOT_SUPPORTED', null, 'Not supported by this device.'],
+  ['BRIDGE_TIMEOUT', null, 'The bridge did not answer in time: check its USB cable and power, then try again.'],
+  // A stop of magcald closes the device and answers every command with this code.
+  ['DEVICE_UNAVAILABLE', /stopping/, 'The daemon is stopping and has closed the device: try again once it is back.'],
+  ['DEVICE_UNAVAILABLE', null, 'The device is not connected.'],
+  ['NO_SENSOR', null, 'The bridge answers but no sensor does: check the sensor\'s wiring.'],
+  ['COLLECTING', null, 'A session is collecting: the rate and range change only between sessions. Stop it first.'],
+  ['UNSUPPORTED_VALUE', null, 'The chip does not have that value.'],
+  ['BRIDGE_ERROR', null, 'The bridge refused the command.'],
+  ['NETWORK', null, 'The daemon did not answer.'],
+];
+
+// The plain sentence for {code, message}, or the code itself for one the table lacks.
+export function plainError({ code, message }) {
+  const row = PLAIN.find(([c, words]) => c === code && (!words || words.test(message || '')));
+  return row ? row[2] : code;
+}
 
 // {code, message} of a failed reply.
 async function failure(response) {
@@ -49,7 +58,7 @@ function say(what, error) {
   }
   el.hidden = false;
   el.dataset.code = error.code;
-  el.textContent = `${what}: ${PLAIN[error.code] || error.code}${error.message ? ` (${error.message})` : ''}`;
+  el.textContent = `${what}: ${plainError(error)}${error.message ? ` (${error.message})` : ''}`;
 }
 
 // On every status: refetch /device when the bridge's identity changed (a connect, a change from
