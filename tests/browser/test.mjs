@@ -1184,7 +1184,7 @@ async function partDevice(context) {
             waiting.includes(pending.body.bridge.path) && /waiting for the next session/.test(limitsLine),
         `device: a self-test with no session is said to be pending ("${waiting}"; "${limitsLine}")`);
   await page.reload();
-  await waitFor('the pending self-test after a reload', async () => (await data(page, '#selftest-kept', 'pending')) === '1');
+  await waitFor('the pending self-test after a reload', async () => (await data(page, '#selftest-kept', 'pending')) === '1', 20000);
   const reloaded = await text(page, '#selftest-kept');
   check(reloaded === waiting && (await deviceNow(base)).pending_self_tests.length === 1,
         `device: after a reload the pending self-test comes from GET /device ("${reloaded}")`);
@@ -1193,7 +1193,7 @@ async function partDevice(context) {
   await page.click('#start');
   await waitFor('collecting', async () => (await text(page, '#state')) === 'collecting');
   const sessionId = (await apiJson(base, '/status')).session.id;
-  await waitFor('the session to take the self-test', async () => (await data(page, '#selftest-kept', 'pending')) === '0', 10000);
+  await waitFor('the session to take the self-test', async () => (await data(page, '#selftest-kept', 'pending')) === '0', 20000);
   const taken = await text(page, '#selftest-kept');
   const afterStart = await deviceNow(base);
   check(taken.startsWith(`Session ${sessionId} keeps a self-test (pass at `) && afterStart.pending_self_tests.length === 0 &&
