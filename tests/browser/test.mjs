@@ -1003,8 +1003,19 @@ async function partDeviceGone(context) {
                                                      /along the sensor's/.test(await glyphNow()), 20000);
   check(true, 'device gone: the guidance comes back with the frames');
   sim.kill('SIGKILL');
-  const unplugged = await gone('false');
-  const error = (await apiJson(base, '/status')).device.error;
+  let unplugged = await gone('false');
+  // The error moves on from the hang-up ("end of file") to the failed reopens ("cannot open"): the
+  // page shows it at its next render, so the two are compared once they agree or time runs out.
+  let error = null;
+  try {
+    await waitFor('the page to show /status device.error', async () => {
+      error = (await apiJson(base, '/status')).device.error;
+      unplugged = await gone('false');
+      return typeof error === 'string' && unplugged.guide.includes(error) && unplugged.live.includes(error);
+    }, 10000, 200);
+  } catch (_) {
+    // reported by the check below, with what the page says
+  }
   check(unplugged.noPose && typeof error === 'string' && error.length > 0 && unplugged.guide.includes(error) &&
             /replug it/.test(unplugged.guide) && unplugged.live.includes(error),
         `device gone: an unplugged bridge is said in /status device.error's words ("${unplugged.guide}")`,
