@@ -25,7 +25,9 @@
 // Part 5 (device): the device panel shows GET /device, changes the rate (seen in the frames'
 // rate), is disabled while collecting, and runs the self-test: pass on the healthy simulator, fail
 // with the reason on a stuck axis, 501 on a QMC5883L and 504 from a frozen bridge said plainly;
-// a simulated rate the chip lacks is said to be simulated; axe in the light and the dark scheme.
+// one run with no session is said to be pending until a session takes it; a 503 of a stopping
+// daemon is not called "not connected"; a simulated rate the chip lacks is said to be simulated;
+// axe in the light and the dark scheme.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
@@ -147,6 +149,26 @@ async function startDaemon(name, extraArgs = [], again = null, simExtra = '', de
     }
   }, 15000, 100);
   return { base, port, stateDir, stop };
+}
+
+// magcal-sim on a pty (a bridge the test can freeze with SIGSTOP and kill): resolves to {sim,
+// ptyPath} once it has named its pty on its first line; stopped (thawed first) at the end.
+async function spawnPtySim(args) {
+  const sim = spawn(magcalSim, ['--pty', ...args], { stdio: ['ignore', 'pipe', 'ignore'] });
+  daemons.push(sim);
+  cleanups.push(() => {
+    sim.kill('SIGCONT');
+    sim.kill('SIGTERM');
+  });
+  const ptyPath = await new Promise((resolve, reject) => {
+    let out = '';
+    sim.stdout.on('data', (chunk) => {
+      out += chunk;
+      if (out.includes('\n')) resolve(out.split('\n')[0].trim());
+    });
+    sim.on('exit', (code) => reject(new Error(`magcal-sim exited (${code}) before naming its pty`)));
+  });
+  return { sim, ptyPath };
 }
 
 async function apiJson(base, pathname, headers = {}) {
@@ -939,20 +961,7 @@ async function historyRowFollows(page, base) {
 // is asked for, the "sensor now" glyph and the map marker are not shown as current, and the live
 // panel says so before its advice.
 async function partDeviceGone(context) {
-  const sim = spawn(magcalSim, ['--pty', '--rate', '160'], { stdio: ['ignore', 'pipe', 'ignore'] });
-  daemons.push(sim);
-  cleanups.push(() => {
-    sim.kill('SIGCONT');
-    sim.kill('SIGTERM');
-  });
-  const ptyPath = await new Promise((resolve, reject) => {
-    let out = '';
-    sim.stdout.on('data', (chunk) => {
-      out += chunk;
-      if (out.includes('\n')) resolve(out.split('\n')[0].trim());
-    });
-    sim.on('exit', (code) => reject(new Error(`magcal-sim exited (${code}) before naming its pty`)));
-  });
+  const { sim, ptyPath } = await spawnPtySim(['--rate', '160']);
   const { base } = await startDaemon('gone', ['--stale-after', '1'], null, '', ptyPath);
   const page = await context.newPage();
   const problems = watchPage(page, 'gone');
@@ -994,8 +1003,19 @@ async function partDeviceGone(context) {
                                                      /along the sensor's/.test(await glyphNow()), 20000);
   check(true, 'device gone: the guidance comes back with the frames');
   sim.kill('SIGKILL');
-  const unplugged = await gone('false');
-  const error = (await apiJson(base, '/status')).device.error;
+  let unplugged = await gone('false');
+  // The error moves on from the hang-up ("end of file") to the failed reopens ("cannot open"): the
+  // page shows it at its next render, so the two are compared once they agree or time runs out.
+  let error = null;
+  try {
+    await waitFor('the page to show /status device.error', async () => {
+      error = (await apiJson(base, '/status')).device.error;
+      unplugged = await gone('false');
+      return typeof error === 'string' && unplugged.guide.includes(error) && unplugged.live.includes(error);
+    }, 10000, 200);
+  } catch (_) {
+    // reported by the check below, with what the page says
+  }
   check(unplugged.noPose && typeof error === 'string' && error.length > 0 && unplugged.guide.includes(error) &&
             /replug it/.test(unplugged.guide) && unplugged.live.includes(error),
         `device gone: an unplugged bridge is said in /status device.error's words ("${unplugged.guide}")`,
@@ -1165,8 +1185,31 @@ async function partDevice(context) {
   check(await page.evaluate(() => document.activeElement && document.activeElement.id) === 'device-apply',
         'device: the focus stays on Apply after its request');
 
+  // A self-test with no session waits for the next one: the panel says so, also from GET /device
+  // after a reload, and once a session starts it names the session that took it.
+  const pending = await selfTestFromPage(page);
+  await waitFor('the pending self-test on the panel', async () => (await data(page, '#selftest-kept', 'pending')) === '1');
+  const waiting = await text(page, '#selftest-kept');
+  const limitsLine = await text(page, '#selftest-limits');
+  check(pending.status === 200 && pending.body.session_id === null && /^A self-test is waiting for the next session on /.test(waiting) &&
+            waiting.includes(pending.body.bridge.path) && /waiting for the next session/.test(limitsLine),
+        `device: a self-test with no session is said to be pending ("${waiting}"; "${limitsLine}")`);
+  await page.reload();
+  await waitFor('the pending self-test after a reload', async () => (await data(page, '#selftest-kept', 'pending')) === '1', 20000);
+  const reloaded = await text(page, '#selftest-kept');
+  check(reloaded === waiting && (await deviceNow(base)).pending_self_tests.length === 1,
+        `device: after a reload the pending self-test comes from GET /device ("${reloaded}")`);
+  await waitFor('the controls after the reload', async () => !(await page.locator('#device-apply').isDisabled()));
+
   await page.click('#start');
   await waitFor('collecting', async () => (await text(page, '#state')) === 'collecting');
+  const sessionId = (await apiJson(base, '/status')).session.id;
+  await waitFor('the session to take the self-test', async () => (await data(page, '#selftest-kept', 'pending')) === '0', 20000);
+  const taken = await text(page, '#selftest-kept');
+  const afterStart = await deviceNow(base);
+  check(taken.startsWith(`Session ${sessionId} keeps a self-test (pass at `) && afterStart.pending_self_tests.length === 0 &&
+            afterStart.self_tests.length === 1 && afterStart.self_tests[0].session_id === sessionId,
+        `device: once a session starts, the pending self-test is the session's ("${taken}")`);
   // The frames' rate as the daemon measures it: within 15 % of the new rate, far from the old.
   const measured = await waitFor(`the session's rate near ${newRate} Hz`, async () => {
     const session = (await apiJson(base, '/status')).session;
@@ -1259,7 +1302,7 @@ async function partDevice(context) {
   // A simulator paced at a rate the chip has not (200 Hz on an HMC5883L): GET /device flags it
   // simulated_rate, and the panel and the rate control say so instead of passing it off as the chip's.
   const paced = await startDaemon('paced');
-  const p = await openDevicePage(context, paced.base, 'paced', '401|404|409');
+  const p = await openDevicePage(context, paced.base, 'paced', '401|404|409|503');
   const pacedRate = await text(p.page, '#device-rate-hz');
   const pacedFirst = await p.page.locator('#device-rate option').first().textContent();
   const simulatedText = `${SIM_RATE_HZ} Hz (simulated; the chip has no such rate)`;
@@ -1267,25 +1310,32 @@ async function partDevice(context) {
             pacedFirst === simulatedText && !p.device.supported.rates_hz.includes(SIM_RATE_HZ),
         `device, simulated rate: the panel says "${pacedRate}", the rate control "${pacedFirst}"`,
         JSON.stringify({ pacedRate, pacedFirst, device: p.device }));
+  // A stop of magcald answers a device command 503 DEVICE_UNAVAILABLE, "magcald is stopping: ...";
+  // the page says that, not "not connected". Played by the route with the daemon's words: the test
+  // cannot tell when the page's request has been read by the daemon, and one not yet read when the
+  // stop closes the listener loses its connection instead (tests/daemon, device_e2e_test.cpp,
+  // holds the pty's other end and asserts the daemon's reply).
+  const unavailable = async (message) => {
+    await p.page.route('**/selftest', (route) => route.fulfill({
+      status: 503, contentType: 'application/json',
+      body: JSON.stringify({ error: { code: 'DEVICE_UNAVAILABLE', message } }),
+    }));
+    await selfTestFromPage(p.page);
+    await p.page.unroute('**/selftest');
+    await waitFor('the 503 on the panel', async () => (await text(p.page, '#device-message')).includes(message));
+    return text(p.page, '#device-message');
+  };
+  const stopping = await unavailable('magcald is stopping: the device is closed and self_test was not answered');
+  const unplugged = await unavailable('the device is not connected');
+  check(stopping.startsWith('self-test: The daemon is stopping') && !/not connected/.test(stopping) &&
+            unplugged.startsWith('self-test: The device is not connected.'),
+        `device: a 503 of a stop is said as one ("${stopping}"), an unplugged device as such ("${unplugged}")`);
   check(p.problems.length === 0, 'device, simulated rate: no page errors', p.problems.join('; '));
   await p.page.close();
   await paced.stop();
 
   // A bridge that stops answering: magcal-sim on a pty, frozen with SIGSTOP after it identified.
-  const sim = spawn(magcalSim, ['--pty', '--rate', '75', '--gain', '2'], { stdio: ['ignore', 'pipe', 'ignore'] });
-  daemons.push(sim);
-  cleanups.push(() => {
-    sim.kill('SIGCONT');
-    sim.kill('SIGTERM');
-  });
-  const ptyPath = await new Promise((resolve, reject) => {
-    let out = '';
-    sim.stdout.on('data', (chunk) => {
-      out += chunk;
-      if (out.includes('\n')) resolve(out.split('\n')[0].trim());
-    });
-    sim.on('exit', (code) => reject(new Error(`magcal-sim exited (${code}) before naming its pty`)));
-  });
+  const { sim, ptyPath } = await spawnPtySim(['--rate', '75', '--gain', '2']);
   const frozen = await startDaemon('frozen', [], null, '', ptyPath);
   await waitFor('the bridge identified', async () => (await apiJson(frozen.base, '/status')).device.bridge !== null, 20000, 200);
   const f = await openDevicePage(context, frozen.base, 'frozen', '401|404|409|504');
