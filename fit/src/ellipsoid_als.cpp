@@ -131,7 +131,20 @@ template <int N>
 class NoiseRootSearch {
  public:
   NoiseRootSearch(const Square<N>& c0, const Square<N>& c1, const Square<N>& c2)
-      : c0_(c0), c1_(c1), c2_(c2) {}
+      : c0_(c0), c1_(c1), c2_(c2), norm0_(c0.norm()), norm1_(c1.norm()), norm2_(c2.norm()) {}
+
+  // For the bracketing steps, which use the sign alone: lambda_at(s), or, without a solve, a
+  // positive lower bound of it when one decides. By Weyl's inequality lambda_min(Psi(s)) >=
+  // lambda_min(Psi(0)) - |s c1 + s^2 c2|_2, which the Frobenius norms bound; the margin, 1e-10 of
+  // the matrices' size (a million times the unit roundoff), covers the rounding of Psi(s) and
+  // the solver's backward error at both points, so a step decided so is one whose solve would
+  // have given lambda > 0. Most of the upward scan's steps lie that far below the root.
+  std::optional<double> sign_at(double s, double at_zero) const {
+    const double shift = s * norm1_ + (s * s) * norm2_;
+    const double margin = 1e-10 * (norm0_ + shift);
+    if (std::isfinite(shift) && at_zero - shift > margin) return at_zero - shift;
+    return lambda_at(s);
+  }
 
   EigenAtNoise<N> at(double s) const {
     EigenAtNoise<N> out;
@@ -159,6 +172,7 @@ class NoiseRootSearch {
 
  private:
   Square<N> c0_, c1_, c2_;
+  double norm0_, norm1_, norm2_;  // Frobenius
 };
 
 }  // namespace
@@ -229,17 +243,17 @@ AlsOutcome solve_in_basis(const ScatterPolynomial& full, std::optional<double> n
     if (noise_hint && *noise_hint > 0 && *noise_hint < kMaxNoiseVariance) {
       double guess_lo = *noise_hint * 0.5;
       double guess_hi = *noise_hint * 2.0;
-      std::optional<double> e_lo = search.lambda_at(guess_lo);
+      std::optional<double> e_lo = search.sign_at(guess_lo, *at_zero);
       while (e_lo && *e_lo <= 0 && guess_lo > 1e-300) {
         guess_hi = guess_lo;
         guess_lo *= 0.25;
-        e_lo = search.lambda_at(guess_lo);
+        e_lo = search.sign_at(guess_lo, *at_zero);
       }
-      std::optional<double> e_hi = search.lambda_at(guess_hi);
+      std::optional<double> e_hi = search.sign_at(guess_hi, *at_zero);
       while (e_hi && *e_hi > 0 && guess_hi < kMaxNoiseVariance) {
         guess_lo = guess_hi;
         guess_hi *= 4;
-        e_hi = search.lambda_at(guess_hi);
+        e_hi = search.sign_at(guess_hi, *at_zero);
       }
       if (e_lo && e_hi && *e_lo > 0 && *e_hi <= 0) {
         lo = guess_lo;
@@ -251,7 +265,7 @@ AlsOutcome solve_in_basis(const ScatterPolynomial& full, std::optional<double> n
       // Scan upward in steps of sqrt(10) so that the first (smallest) root is bracketed.
       double s = 1e-14;
       while (s <= kMaxNoiseVariance) {
-        const std::optional<double> e = search.lambda_at(s);
+        const std::optional<double> e = search.sign_at(s, *at_zero);
         if (!e) {
           outcome.failure = AlsFailure::eigen_failure;
           return outcome;
