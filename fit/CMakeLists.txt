@@ -12,6 +12,8 @@ target_include_directories(magcal_fit PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                       PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 # errno from sqrt/pow is never read; without it the compiler can inline sqrt in the O(N) loops.
 # -O3 (after the build type's -O2): a 1e6-line `magcal fit` took ~4 % less CPU in paired runs.
-# It changes no result: no fast-math, and no FMA without -march.
-target_compile_options(magcal_fit PRIVATE -fno-math-errno -O3)
+# Floating-point exception flags are never read either; without traps the compiler may compute
+# both sides of a select, which lets it vectorise the outlier rounds' residuals (two at a time).
+# None of it changes a result: no fast-math, and no FMA without -march.
+target_compile_options(magcal_fit PRIVATE -fno-math-errno -fno-trapping-math -O3)
 target_link_libraries(magcal_fit PUBLIC Eigen3::Eigen magcal_units PRIVATE magcal_warnings)

@@ -1,6 +1,7 @@
 // fit_calibration: robust ALS ellipsoid fit, jackknife standard deviations, verdict.
 // The method and every threshold are described in fit/README.md.
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -488,17 +489,27 @@ class OutlierRounds {
       p.groups[group_of(i, n, groups)].add((m - scaling_.center) / scaling_.scale, in ? 1.0 : -1.0);
     };
     if (held_ != nullptr) {
-      // The new mask is made a word at a time in a register: setting bits of a vector<bool> one
-      // by one made each sample wait for the previous one's store to the same word.
-      std::uint64_t word = 0;
-      for (std::size_t i = 0; i < n; ++i) {
-        const Eigen::Vector3d& m = (*held_)[i];
-        const bool in = residual_(m) <= limit;
-        word |= in ? bit_of(i) : 0;
-        take(i, m, (mask_[i / 64] & bit_of(i)) != 0, in);
-        if (i % 64 == 63 || i + 1 == n) {
-          next_[i / 64] = word;
-          word = 0;
+      // A word of 64 samples at a time: their bits first, then only the samples that changed
+      // side (few, after the first rounds) and, when gathering, the selected ones, each in
+      // increasing order as before.
+      const Eigen::Vector3d* data = held_->data();
+      for (std::size_t word = 0; word * 64 < n; ++word) {
+        const std::size_t begin = word * 64;
+        const std::size_t count = std::min<std::size_t>(64, n - begin);
+        const std::uint64_t in = residual_.within_bits(data + begin, count, limit);
+        const std::uint64_t was = mask_[word];
+        next_[word] = in;
+        p.kept += static_cast<std::size_t>(std::popcount(in));
+        if constexpr (kGather) {
+          for (std::uint64_t rest = was; rest != 0; rest &= rest - 1) {
+            gather->add(data[begin + static_cast<std::size_t>(std::countr_zero(rest))]);
+          }
+        }
+        for (std::uint64_t rest = in ^ was; rest != 0; rest &= rest - 1) {
+          const std::size_t i = begin + static_cast<std::size_t>(std::countr_zero(rest));
+          ++p.changed;
+          p.groups[group_of(i, n, groups)].add((data[i] - scaling_.center) / scaling_.scale,
+                                               (in & bit_of(i)) != 0 ? 1.0 : -1.0);
         }
       }
     } else {

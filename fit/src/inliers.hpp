@@ -8,6 +8,7 @@
 
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
 #include <limits>
 #include <vector>
 
@@ -29,16 +30,48 @@ class ResidualOf {
   // Always inlined: GCC kept it a call in the outlier rounds' loops, reloading both matrices
   // for every sample.
   [[gnu::always_inline]] double operator()(const Eigen::Vector3d& m) const {
-    const Eigen::Vector3d d = m - b_;
-    const double g = (L_ * d).norm();
-    // |grad g| = |L^T L d| / g, so (g - 1) / |grad g| = (g - 1) g / |L^T L d|.
-    const double gradient_times_g = (LtL_ * d).norm();
-    const double r =
-        std::abs((g > 1e-12 && gradient_times_g > 0) ? (g - 1) * g / gradient_times_g : -radius_);
-    return std::isnan(r) ? std::numeric_limits<double>::infinity() : r;
+    return at(m, radius_);
+  }
+
+  // Bit j set when operator()(m[j]) <= limit, for count <= 64 samples. The residuals are made
+  // in a loop of their own, apart from the test and the bits, which the compiler vectorises:
+  // the same operations in the same order, two samples at a time.
+  [[gnu::always_inline]] std::uint64_t within_bits(const Eigen::Vector3d* m, std::size_t count,
+                                                   double limit) const {
+    double r[64];
+    const double radius = radius_;
+    for (std::size_t j = 0; j < count; ++j) r[j] = at(m[j], radius);
+    std::uint64_t bits = 0;
+    for (std::size_t j = 0; j < count; ++j) bits |= std::uint64_t{r[j] <= limit} << j;
+    return bits;
   }
 
  private:
+  // g = |L d| and |L^T L d| written out in the order Eigen's products and norms take for these
+  // fixed sizes (rows 0 and 1 of a product left to right as one packet, row 2 as a sum split in
+  // halves), so that the compiler, which does not vectorise over Eigen's own packets, can; the
+  // bits are Eigen's. `radius` is radius_ as a value: read from the object only for a sample at
+  // the centre, it kept the compiler from computing both sides of the select.
+  [[gnu::always_inline]] double at(const Eigen::Vector3d& m, double radius) const {
+    const double d0 = m[0] - b_[0];
+    const double d1 = m[1] - b_[1];
+    const double d2 = m[2] - b_[2];
+    const double g = norm_of_product(L_, d0, d1, d2);
+    // |grad g| = |L^T L d| / g, so (g - 1) / |grad g| = (g - 1) g / |L^T L d|.
+    const double gradient_times_g = norm_of_product(LtL_, d0, d1, d2);
+    const double r =
+        std::abs((g > 1e-12 && gradient_times_g > 0) ? (g - 1) * g / gradient_times_g : -radius);
+    return std::isnan(r) ? std::numeric_limits<double>::infinity() : r;
+  }
+
+  [[gnu::always_inline]] static double norm_of_product(const Eigen::Matrix3d& M, double d0,
+                                                       double d1, double d2) {
+    const double p0 = M(0, 0) * d0 + M(0, 1) * d1 + M(0, 2) * d2;
+    const double p1 = M(1, 0) * d0 + M(1, 1) * d1 + M(1, 2) * d2;
+    const double p2 = M(2, 0) * d0 + (M(2, 1) * d1 + M(2, 2) * d2);
+    return std::sqrt(p0 * p0 + p1 * p1 + p2 * p2);
+  }
+
   Eigen::Matrix3d L_;
   Eigen::Matrix3d LtL_;
   Eigen::Vector3d b_;
