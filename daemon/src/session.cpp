@@ -103,6 +103,26 @@ bool Session::duration_reached(Clock::time_point now) const {
   return duration_s && std::chrono::duration<double>(now - started_steady).count() >= *duration_s;
 }
 
+bool Session::adopt_chip(std::span<const protocol::Sample> batch) {
+  if (sample_count > 0 || batch.empty()) return false;
+  chip_named_by_samples = batch.front().chip.has_value();
+  if (!chip_named_by_samples) return false;
+  const std::string named = protocol::to_string(*batch.front().chip);
+  if (named == chip && chip_source == ChipSource::device) return false;
+  chip = named;
+  chip_source = ChipSource::device;
+  return true;
+}
+
+std::size_t Session::samples_of_its_chip(std::span<const protocol::Sample> batch) const {
+  const std::optional<protocol::Chip> own = protocol::parse_chip(chip);
+  for (std::size_t i = 0; i < batch.size(); ++i) {
+    const std::optional<protocol::Chip>& named = batch[i].chip;
+    if (named ? named != own : chip_named_by_samples) return i;
+  }
+  return batch.size();
+}
+
 double Session::coverage_fraction() const {
   return static_cast<double>(regions_hit) / static_cast<double>(hit.size());
 }

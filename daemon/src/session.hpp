@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <deque>
 #include <optional>
+#include <span>
 #include <string>
 #include <string_view>
 #include <utility>
@@ -31,6 +32,7 @@ enum class StopReason {
   coverage,        // its auto_stop_coverage
   daemon_restart,  // it was collecting when magcald died; recovered at the next start
   units_changed,   // samples of another unit came (another device at the same path)
+  chip_changed,    // samples of another chip came (another device at the same path)
 };
 
 // The spellings of session.json and the API; web/API.md lists them (daemon_unit_test checks).
@@ -41,6 +43,7 @@ inline constexpr EnumName<StopReason> kStopReasonNames[] = {
     {StopReason::coverage, "coverage"},
     {StopReason::daemon_restart, "daemon_restart"},
     {StopReason::units_changed, "units_changed"},
+    {StopReason::chip_changed, "chip_changed"},
 };
 
 inline const char* to_string(StopReason reason) {
@@ -99,7 +102,7 @@ class Session {
   // one (the store appends its CSV line). Returns why the session must stop now, if it must:
   // max_samples or duration.
   template <class OnSample>
-  std::optional<StopReason> add(const std::vector<protocol::Sample>& batch, Clock::time_point now,
+  std::optional<StopReason> add(std::span<const protocol::Sample> batch, Clock::time_point now,
                                 OnSample&& on_sample) {
     for (const auto& sample : batch) {
       if (max_samples && sample_count >= *max_samples) break;
@@ -112,6 +115,18 @@ class Session {
     if (duration_reached(now)) return StopReason::duration;
     return std::nullopt;
   }
+  // One session, one chip: each chip has its own axes and driver, so a fit or an export of two
+  // chips' samples would be wrong. The chip that counts is the samples' own (a binary frame's
+  // chip id; a text line names none), not identify's answer or --chip, which only say what the
+  // session starts with. The first samples fix it: a frame's chip replaces the start's (no
+  // sample is of that one yet), text lines keep it. True when `chip` or `chip_source` changed.
+  bool adopt_chip(std::span<const protocol::Sample> batch);
+  // How many of `batch`'s first samples are of the session's chip; the rest must not be added.
+  // Not of it: a frame naming another chip (another bridge at the same path, or this one
+  // re-identified), and a text line in a session whose frames named their chip (its chip is
+  // unknown). A session of text lines takes frames of its --chip or default chip, which confirm
+  // it, but not of another: that would give its earlier samples a chip nobody saw.
+  std::size_t samples_of_its_chip(std::span<const protocol::Sample> batch) const;
   // Every ~0.5 s while collecting: the duration and coverage limits, the coverage and the rate.
   // Returns why the session must stop now (duration or coverage), if it must.
   std::optional<StopReason> tick(Clock::time_point now);
@@ -162,6 +177,9 @@ class Session {
   // Who named `chip`: the device, --chip, or nobody (its default); "unrecorded" for a session
   // saved before "default" was written (recorded_chip_source), nullopt for one without a chip.
   std::optional<ChipSource> chip_source;
+  // The session's samples name their chip (binary frames), as its first did. In memory only: a
+  // session read back from disk never collects again.
+  bool chip_named_by_samples = false;
 
   std::uint64_t sample_count = 0;  // authoritative (old sessions release their samples)
   SampleChunks samples;            // held for the newest session only, counts

@@ -1,6 +1,7 @@
 #include "session_store.hpp"
 
 #include <algorithm>
+#include <span>
 
 #include "log.hpp"
 #include "storage.hpp"
@@ -305,19 +306,31 @@ void SessionStore::add_samples_locked(Stored& s, const std::vector<protocol::Sam
     s.units = unit;
     changed_locked(s);
   }
-  // A session started before the bridge identified its chip (no identify answer, no frame yet):
-  // its first binary frames carry the chip id, and every sample of the session is theirs.
-  if (s.chip_source != ChipSource::device && s.sample_count == 0 && !samples.empty() &&
-      samples.front().chip) {
-    s.chip = protocol::to_string(*samples.front().chip);
-    s.chip_source = ChipSource::device;
+  const std::string recorded = s.chip + " (" + to_string(chip_source_of(s)) + ")";
+  const std::string recorded_chip = s.chip;
+  if (s.adopt_chip(samples)) {
+    if (s.chip != recorded_chip)
+      log::info("session " + s.id + ": its samples are of " + s.chip + " (recorded " + recorded +
+                " at its start)");
     changed_locked(s);
   }
-  const auto stop_reason = s.add(samples, now, [&](const Eigen::Vector3d& value) {
-    storage::append_sample_line(s.pending, value);
-    ++samples_total_;
-  });
-  if (stop_reason) stop_locked(s, *stop_reason);
+  const std::size_t of_its_chip = s.samples_of_its_chip(samples);
+  const auto stop_reason =
+      s.add(std::span(samples).first(of_its_chip), now, [&](const Eigen::Vector3d& value) {
+        storage::append_sample_line(s.pending, value);
+        ++samples_total_;
+      });
+  if (stop_reason) {
+    stop_locked(s, *stop_reason);
+  } else if (of_its_chip < samples.size()) {
+    // Another bridge at the same path, or this one re-identified: exports take one chip's axes.
+    const auto& other = samples[of_its_chip].chip;
+    log::error("session " + s.id + ": samples of " +
+               (other ? protocol::to_string(*other) : "an unnamed chip (text lines)") +
+               " arrived after " + std::to_string(s.sample_count) + " of " + s.chip +
+               "; stopped so they are not mixed");
+    stop_locked(s, StopReason::chip_changed);
+  }
 }
 
 void SessionStore::tick(Clock::time_point now) {

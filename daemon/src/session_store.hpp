@@ -101,7 +101,8 @@ class SessionStore {
   // --- I/O thread ---
   // `units` is the unit the samples are in (the decoder's). A session takes the unit of its
   // first samples (it may have started before the format was known); samples of another unit
-  // later stop it (stop_reason "units_changed") rather than be mixed with its own.
+  // later stop it (stop_reason "units_changed") rather than be mixed with its own, and samples
+  // of another chip likewise ("chip_changed", Session::samples_of_its_chip).
   void add_samples(const std::vector<protocol::Sample>& samples, protocol::Units units,
                    Clock::time_point now);
   // Every ~0.5 s: writes pending samples to disk, enforces duration and coverage limits,

@@ -700,7 +700,7 @@ TEST(SessionNames, ApiMdListsEveryStopReasonAndStateOfTheTables) {
   std::set<std::string> reasons, states;
   for (const auto& row : kStopReasonNames) reasons.insert(row.name);
   for (const auto& row : kSessionStateNames) states.insert(row.name);
-  EXPECT_EQ(reasons.size(), 6u);
+  EXPECT_EQ(reasons.size(), 7u);
   EXPECT_EQ(magcal::testing::sketch_alternatives(session, "stop_reason"), reasons);
   EXPECT_EQ(magcal::testing::sketch_alternatives(status, "state"), states);
   states.erase(to_string(SessionState::idle));  // a session is never idle, only the store
@@ -1004,6 +1004,94 @@ TEST(SessionStore, SamplesOfAnotherUnitStopTheSessionUnmixed) {
                                       "samples.csv")
                 .samples.size(),
             200u);
+}
+
+namespace {
+
+// `count` samples as binary frames of `chip` give them (text lines name no chip).
+std::vector<magcal::protocol::Sample> of_chip(std::optional<magcal::protocol::Chip> chip,
+                                              int count) {
+  auto samples = ring(count);
+  for (auto& sample : samples) sample.chip = chip;
+  return samples;
+}
+
+std::size_t csv_rows(const fs::path& state_dir, const nlohmann::json& session) {
+  return storage::read_samples_csv(state_dir / "sessions" / session["id"].get<std::string>() /
+                                   "samples.csv")
+      .samples.size();
+}
+
+}  // namespace
+
+// A session holds one chip's samples: a frame of another chip (a bridge swapped at the same path,
+// or re-identified mid-read) stops it, with what came before that frame kept and nothing after.
+TEST(SessionStore, SamplesOfAnotherChipStopTheSessionUnmixed) {
+  using magcal::protocol::Chip;
+  const TempDir dir("magcald-chip");
+  SessionStore store(dir.path());
+  store.load();
+  StartRequest request;
+  request.units = "uT";
+  request.chip = "hmc5883l";
+  request.chip_source = magcal::ChipSource::device;  // identify's answer
+  ASSERT_TRUE(store.start(request));
+  store.add_samples(of_chip(Chip::hmc5883l, 100), magcal::Unit::microtesla,
+                    SessionStore::Clock::now());
+  auto batch = of_chip(Chip::hmc5883l, 30);
+  const auto qmc = of_chip(Chip::qmc5883l, 20);
+  batch.insert(batch.end(), qmc.begin(), qmc.end());
+  store.add_samples(batch, magcal::Unit::microtesla, SessionStore::Clock::now());
+  const auto session = store.current_session_json();
+  EXPECT_EQ(session["state"], "stopped");
+  EXPECT_EQ(session["stop_reason"], "chip_changed");
+  EXPECT_EQ(session["samples"], 130);
+  EXPECT_EQ(session["chip"], "hmc5883l");
+  EXPECT_EQ(session["chip_source"], "device");
+  EXPECT_EQ(csv_rows(dir.path(), session), 130u);
+}
+
+// The first samples fix the chip, whoever named it at the start (nothing is of the start's chip
+// yet); later samples must be of it. A text line names no chip: it does not fit a session whose
+// frames named theirs, and a session of text lines takes frames of its configured chip only.
+TEST(SessionStore, TheFirstSamplesFixTheChipAndLaterOnesMustBeOfIt) {
+  using magcal::protocol::Chip;
+  const TempDir dir("magcald-chip-first");
+  SessionStore store(dir.path());
+  store.load();
+  const auto now = SessionStore::Clock::now;
+  StartRequest identified;  // identify said HMC5883L, then a QMC5883L's frames came first
+  identified.units = "uT";
+  identified.chip = "hmc5883l";
+  identified.chip_source = magcal::ChipSource::device;
+  ASSERT_TRUE(store.start(identified));
+  store.add_samples(of_chip(Chip::qmc5883l, 50), magcal::Unit::microtesla, now());
+  auto session = store.current_session_json();
+  EXPECT_EQ(session["state"], "collecting");
+  EXPECT_EQ(session["chip"], "qmc5883l");
+  EXPECT_EQ(session["chip_source"], "device");
+  store.add_samples(of_chip(std::nullopt, 10), magcal::Unit::microtesla, now());
+  session = store.current_session_json();
+  EXPECT_EQ(session["stop_reason"], "chip_changed") << "a text line of an unknown chip";
+  EXPECT_EQ(session["samples"], 50);
+
+  StartRequest configured;  // --chip hmc5883l over a text device
+  configured.units = "uT";
+  configured.chip = "hmc5883l";
+  configured.chip_source = magcal::ChipSource::configured;
+  ASSERT_TRUE(store.start(configured));
+  store.add_samples(of_chip(std::nullopt, 40), magcal::Unit::microtesla, now());
+  store.add_samples(of_chip(Chip::hmc5883l, 40), magcal::Unit::microtesla, now());
+  store.add_samples(of_chip(std::nullopt, 40), magcal::Unit::microtesla, now());
+  session = store.current_session_json();
+  EXPECT_EQ(session["state"], "collecting") << "frames of its chip confirm it";
+  EXPECT_EQ(session["chip_source"], "configured") << "its text lines named nothing";
+  store.add_samples(of_chip(Chip::qmc5883l, 40), magcal::Unit::microtesla, now());
+  session = store.current_session_json();
+  EXPECT_EQ(session["stop_reason"], "chip_changed");
+  EXPECT_EQ(session["samples"], 120);
+  EXPECT_EQ(session["chip"], "hmc5883l");
+  EXPECT_EQ(csv_rows(dir.path(), session), 120u);
 }
 
 // Once a fit is adopted the session counts coverage as fit::compute_coverage does under that
