@@ -1,7 +1,8 @@
 // magcald's units end to end: binary frames converted by their own gain (also across a gain
 // change mid-session), answers in uT by default, `units` in /fit, --units, the autopilot
-// exports' query parameters, and `magcal fit` reading the unit from GET /samples' header, over
-// real HTTP with the real binaries reading a real pty.
+// exports' query parameters, `magcal fit` reading the unit from GET /samples' header, and a device
+// of another unit or chip swapped in at the same path, over real HTTP with the real binaries
+// reading a real pty.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -1052,4 +1053,85 @@ TEST(DaemonUnits, ADeviceSwappedAtTheSamePathIsNotTakenForTheOldOne) {
   EXPECT_EQ(session["chip"], "hmc5883l") << session.dump();
   EXPECT_EQ(session["chip_source"], "default") << session.dump();
   EXPECT_EQ(daemon.status()["device"]["format"], "ascii");
+}
+
+// An HMC5883L bridge unplugged and a QMC5883L bridge plugged in at the same path, in the same
+// unit: the session collecting across the swap stops with its HMC samples only (a fit and the
+// exports take one chip's axes), says why, and the next session is the QMC's.
+TEST(DaemonUnits, AnotherChipPluggedInMidSessionStopsItWithItsOwnSamplesOnly) {
+  TempDir dir("magcal-chip-swap");
+  const TempDir state("magcal-chip-swap-state");
+  const auto link = dir.path() / "bridge";
+  auto pty = std::make_unique<PtyPair>();
+  std::filesystem::create_symlink(pty->slave_path(), link);
+  DaemonConfig config;
+  config.args = {"--device", link.string(), "--reconnect-max", "0.2"};  // --format auto
+  config.state_dir = state.path();
+  DaemonProcess daemon(config);
+  start_healthy(daemon);
+  ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 10s)) << daemon.log_text();
+  magcal::sim::SimOptions hmc;
+  hmc.seed = 5;
+  hmc.rate_hz = 0;
+  Bridge bridge(hmc);
+  bridge.send(*pty, 10);
+  ASSERT_TRUE(wait_until([&] { return daemon.status()["device"]["format"] == "binary"; }, 10s));
+  const auto first = daemon.post("/start");
+  ASSERT_EQ(first.status, 201) << first.body;
+  const std::string id = first.json()["id"];
+  EXPECT_EQ(first.json()["chip"], "hmc5883l");
+  EXPECT_EQ(first.json()["chip_source"], "device");
+  bridge.send(*pty, 600);
+  ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 600; }, 20s));
+  const auto hmc_samples = daemon.get("/samples");
+  ASSERT_EQ(hmc_samples.status, 200);
+  ASSERT_EQ(hmc_samples.body.rfind("# chip: hmc5883l\nx_uT,y_uT,z_uT\n", 0), 0u)
+      << hmc_samples.body.substr(0, 40);
+
+  std::filesystem::remove(link);
+  pty->close_master();
+  ASSERT_TRUE(wait_until([&] { return !connected(daemon); }, 5s));
+  pty = std::make_unique<PtyPair>();
+  std::filesystem::create_symlink(pty->slave_path(), link);
+  ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 5s)) << daemon.log_text();
+  magcal::sim::SimOptions qmc;
+  qmc.chip = magcal::protocol::Chip::qmc5883l;
+  qmc.gain_code = 0;
+  qmc.seed = 6;
+  qmc.rate_hz = 0;
+  Bridge other(qmc);
+  other.send(*pty, 100);
+  ASSERT_TRUE(wait_until([&] { return daemon.status()["session"]["state"] == "stopped"; }, 10s))
+      << daemon.log_text();
+  const json status = daemon.status();
+  EXPECT_EQ(status["device"]["chip"], "qmc5883l") << status["device"].dump();
+  for (const json& session : {status["session"], daemon.get("/sessions/" + id).json()}) {
+    EXPECT_EQ(session["id"], id);
+    EXPECT_EQ(session["stop_reason"], "chip_changed") << session.dump();
+    EXPECT_EQ(session["samples"], 600) << "no QMC5883L sample among its HMC5883L ones";
+    EXPECT_EQ(session["chip"], "hmc5883l");
+    EXPECT_EQ(session["chip_source"], "device");
+  }
+  EXPECT_NE(daemon.log_text().find("samples of qmc5883l arrived after 600 of hmc5883l"),
+            std::string::npos)
+      << daemon.log_text();
+  const auto fitted = daemon.post("/fit", R"({"model": "full"})");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  EXPECT_EQ(fitted.json()["session_id"], id);
+  EXPECT_EQ(fitted.json()["chip"], "hmc5883l");
+  EXPECT_EQ(fitted.json()["quality"]["verdict"], "good") << fitted.json()["quality"].dump();
+
+  const auto second = daemon.post("/start");
+  ASSERT_EQ(second.status, 201) << second.body;
+  EXPECT_EQ(second.json()["chip"], "qmc5883l");
+  EXPECT_EQ(second.json()["chip_source"], "device");
+  other.send(*pty, 50);
+  ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 50; }, 10s));
+  const json session = daemon.status()["session"];
+  EXPECT_EQ(session["chip"], "qmc5883l") << session.dump();
+  EXPECT_EQ(session["state"], "collecting") << session.dump();
+  // The stopped session read back from its samples.csv: exactly the HMC5883L rows sent before.
+  const auto stored = daemon.get("/sessions/" + id + "/samples");
+  ASSERT_EQ(stored.status, 200) << stored.body.substr(0, 200);
+  EXPECT_EQ(stored.body, hmc_samples.body);
 }
