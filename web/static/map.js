@@ -52,6 +52,8 @@ const SOURCES = {
 const STOPPED_ESTIMATE = {
   daemon_restart: 'estimate from the raw directions: a live fit is not kept across a restart of ' +
                       'magcald; Fit the session for the fit\'s coverage',
+  chip_changed: 'estimate from the raw directions: the session stopped when another chip was ' +
+                    'plugged in, before its first live fit; Fit it for the fit\'s coverage',
   other: 'estimate from the raw directions: the session stopped before its first live fit; Fit ' +
              'it for the fit\'s coverage',
 };
