@@ -700,7 +700,7 @@ TEST(SessionNames, ApiMdListsEveryStopReasonAndStateOfTheTables) {
   std::set<std::string> reasons, states;
   for (const auto& row : kStopReasonNames) reasons.insert(row.name);
   for (const auto& row : kSessionStateNames) states.insert(row.name);
-  EXPECT_EQ(reasons.size(), 7u);
+  EXPECT_EQ(reasons.size(), std::size(kStopReasonNames));  // no name twice
   EXPECT_EQ(magcal::testing::sketch_alternatives(session, "stop_reason"), reasons);
   EXPECT_EQ(magcal::testing::sketch_alternatives(status, "state"), states);
   states.erase(to_string(SessionState::idle));  // a session is never idle, only the store
