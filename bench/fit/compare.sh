@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Paired whole-process benchmark: `magcal fit` against the numpy Li-Griffiths script on the same
-# files (1e5 and 1e6 lines), with hyperfine; peak memory with /usr/bin/time. The figures go in
-# fit/README.md, "Speed". Needs hyperfine and python3-numpy (install-deps.sh with
-# MAGCAL_WITH_BENCH=1).
+# Whole-process benchmark with hyperfine: `magcal fit` against the numpy Li-Griffiths script on
+# the same files (1e5 and 1e6 lines); peak memory with /usr/bin/time. hyperfine runs one
+# program's runs back to back, so on a shared machine a load that changes meanwhile becomes a
+# difference between them: fit/README.md "Speed" reports paired.sh, which interleaves the runs.
+# Needs hyperfine and python3-numpy (install-deps.sh with MAGCAL_WITH_BENCH=1).
 # usage: bench/fit/compare.sh [BUILD_DIR]   (default: build)
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
