@@ -1,12 +1,13 @@
 # The sample-file reader of the command-line tools (files, stdin, gzip), and the small-file
-# reader and token-file reader they share with magcald (configs, tokens, JSON results). No device or network I/O.
+# reader, token-file reader and regular-file opener they share with magcald (configs, tokens,
+# JSON results; its samples.csv reader opens with the opener). No device or network I/O.
 # The sample-file reader is one job a file (input/README.md says which).
 add_library(magcal_input STATIC
   src/sample_file.cpp src/gzip_file.cpp
   src/sample_reader.cpp src/reader_header.cpp src/reader_json.cpp src/reader_labelled.cpp
   src/text_fields.cpp src/numbers.cpp src/column_names.cpp src/line_forms.cpp
   src/sample_memory.cpp
-  src/small_file.cpp src/token_file.cpp)
+  src/small_file.cpp src/regular_file.cpp src/token_file.cpp)
 target_include_directories(magcal_input PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 # zlib: gzip-compressed sample files (read_sample_path). magcal_protocol: a labelled line
 # ("X: 12  Y: -5  Z: 300") is read by the ascii decoder's own line parser, as magcald reads it.

@@ -1,7 +1,5 @@
 #include "samples_reader.hpp"
 
-#include <fcntl.h>
-#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -11,6 +9,7 @@
 #include <string_view>
 #include <utility>
 
+#include "magcal/input/regular_file.hpp"
 #include "magcal/units.hpp"
 
 namespace magcal::daemon::storage {
@@ -54,31 +53,23 @@ bool is_samples_header(std::string_view line) {
 }  // namespace
 
 SamplesReader::SamplesReader(const std::filesystem::path& path) : path_(path) {
-  const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_NOCTTY | O_CLOEXEC);
-  if (fd < 0) {
-    const int error = errno;
-    if (error == ENOENT || error == ENOTDIR) {
+  input::OpenedFile opened = input::open_regular_file(path.string());
+  switch (opened.status) {
+    case input::OpenStatus::opened:
+      fd_ = opened.fd.release();
+      block_.resize(kBlockBytes);
+      return;
+    case input::OpenStatus::missing:
       exists_ = false;
       return;
-    }
-    not_a_file_ = error == ELOOP;
-    error_ = "cannot read " + path.string() + ": " + std::strerror(error);
-    return;
+    case input::OpenStatus::not_regular:
+      not_a_file_ = true;
+      break;
+    case input::OpenStatus::error:
+      break;
   }
-  struct stat info {};
-  if (::fstat(fd, &info) != 0) {
-    error_ = "cannot read " + path.string() + ": " + std::strerror(errno);
-    ::close(fd);
-    return;
-  }
-  if (!S_ISREG(info.st_mode)) {
-    not_a_file_ = true;
-    error_ = "cannot read " + path.string() + ": not a regular file";
-    ::close(fd);
-    return;
-  }
-  fd_ = fd;
-  block_.resize(kBlockBytes);
+  error_ = "cannot read " + path.string() + ": " +
+           (opened.error_number != 0 ? std::strerror(opened.error_number) : "not a regular file");
 }
 
 SamplesReader::~SamplesReader() {

@@ -26,8 +26,9 @@ class SamplesReader {
     error,   // read() failed: error() says why
   };
 
-  // Opens `path` as read_state_file does: O_NONBLOCK, so a FIFO planted there cannot block the
-  // open, and only a regular file is read. is_open() false: exists(), not_a_file(), error().
+  // Opens `path` with input::open_regular_file, as read_state_file does: O_NONBLOCK, so a FIFO
+  // planted there cannot block the open, and only a regular file is read. is_open() false:
+  // exists(), not_a_file(), error().
   explicit SamplesReader(const std::filesystem::path& path);
   ~SamplesReader();
   SamplesReader(const SamplesReader&) = delete;

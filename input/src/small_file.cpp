@@ -1,12 +1,13 @@
 #include "magcal/input/small_file.hpp"
 
-#include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cerrno>
 #include <cstring>
+
+#include "magcal/input/regular_file.hpp"
 
 namespace magcal::input {
 
@@ -37,32 +38,31 @@ SmallFileRead failed(SmallFileStatus status, int error_number, std::string messa
 }  // namespace
 
 SmallFileRead read_file(const std::string& path, std::optional<std::size_t> max_bytes) {
-  const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_NOCTTY | O_CLOEXEC);
-  if (fd < 0) {
-    const int error = errno;
-    const SmallFileStatus status = error == ENOENT || error == ENOTDIR ? SmallFileStatus::missing
-                                   : error == ELOOP ? SmallFileStatus::not_regular
-                                                    : SmallFileStatus::error;
-    return failed(status, error, "cannot open '" + path + "': " + std::strerror(error));
-  }
-  struct Closer {
-    int fd;
-    ~Closer() { ::close(fd); }
-  } closer{fd};
-  struct stat info {};
-  if (::fstat(fd, &info) != 0) {
-    const int error = errno;
-    return failed(SmallFileStatus::error, error,
-                  "cannot read '" + path + "': " + std::strerror(error));
-  }
+  const OpenedFile opened = open_regular_file(path);
+  const struct stat& info = opened.info;
   const auto refused = [&](SmallFileStatus status, std::string message) {
     SmallFileRead result = failed(status, 0, std::move(message));
     result.mode = info.st_mode;
     return result;
   };
-  if (!S_ISREG(info.st_mode))
-    return refused(SmallFileStatus::not_regular,
-                   path + ": not a regular file (" + kind_of(info.st_mode) + ")");
+  const auto cannot = [&](SmallFileStatus status, const char* verb) {
+    return failed(
+        status, opened.error_number,
+        std::string("cannot ") + verb + " '" + path + "': " + std::strerror(opened.error_number));
+  };
+  switch (opened.status) {
+    case OpenStatus::opened:
+      break;
+    case OpenStatus::missing:
+      return cannot(SmallFileStatus::missing, "open");
+    case OpenStatus::not_regular:
+      if (opened.error_number != 0) return cannot(SmallFileStatus::not_regular, "open");  // ELOOP
+      return refused(SmallFileStatus::not_regular,
+                     path + ": not a regular file (" + kind_of(info.st_mode) + ")");
+    case OpenStatus::error:
+      return cannot(SmallFileStatus::error, opened.stat_failed ? "read" : "open");
+  }
+  const int fd = opened.fd.get();
   const auto too_large = [&] {
     return refused(SmallFileStatus::too_large,
                    path + ": larger than " + size_text(*max_bytes) + "; is it the right file?");

@@ -4,6 +4,7 @@
 #include <algorithm>
 
 #include <poll.h>
+#include <sys/stat.h>
 #include <unistd.h>
 #include "daemon_harness.hpp"
 #include "markdown.hpp"
@@ -13,6 +14,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstring>
 #include <ctime>
 #include <filesystem>
 #include <fstream>
@@ -366,6 +368,30 @@ TEST(Storage, SamplesReaderJudgesLinesAcrossBlocksAndRereadsTheFile) {
   EXPECT_FALSE(directory.is_open());
   EXPECT_TRUE(directory.not_a_file());
   EXPECT_EQ(directory.error(), "cannot read " + dir.path().string() + ": not a regular file");
+}
+
+// What the start-up log and /status say of a samples.csv that is no file, word for word.
+TEST(Storage, SamplesReaderNamesWhatIsNoFile) {
+  const TempDir dir("magcald-unit");
+  const fs::path fifo = dir.path() / "fifo.csv";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  const fs::path loop = dir.path() / "loop.csv";
+  fs::create_symlink(loop, loop);
+  const fs::path below = dir.path() / "fifo.csv" / "below.csv";
+  storage::SamplesReader from_fifo(fifo);  // returns at once: O_NONBLOCK
+  EXPECT_FALSE(from_fifo.is_open());
+  EXPECT_TRUE(from_fifo.not_a_file());
+  EXPECT_EQ(from_fifo.error(), "cannot read " + fifo.string() + ": not a regular file");
+  storage::SamplesReader from_loop(loop);
+  EXPECT_FALSE(from_loop.is_open());
+  EXPECT_TRUE(from_loop.not_a_file());
+  EXPECT_EQ(from_loop.error(), "cannot read " + loop.string() + ": " + std::strerror(ELOOP));
+  storage::SamplesReader from_below(below);
+  EXPECT_FALSE(from_below.exists());
+  EXPECT_FALSE(from_below.error());
+  Eigen::Vector3d sample;
+  EXPECT_EQ(from_fifo.next(sample), storage::SamplesReader::Line::error);
+  EXPECT_EQ(from_below.next(sample), storage::SamplesReader::Line::end);
 }
 
 TEST(Storage, AtomicWriteReplacesAndLeavesNoTemp) {

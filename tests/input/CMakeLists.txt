@@ -2,17 +2,19 @@
 # Also runs under qemu-user in CI's arm64 stage (scripts/arm64-stage.sh selects label arm64).
 set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(input_test sample_file_test.cpp line_stream_test.cpp sample_scan_test.cpp
-  small_file_test.cpp)
+  small_file_test.cpp regular_file_test.cpp)
 target_link_libraries(input_test
   PRIVATE magcal_input magcal_test_files GTest::gtest_main Threads::Threads magcal_warnings)
-# A permission is only refused to an unprivileged user (CI runs as root): the EACCES case runs
-# only as nobody, in its own ctest below. Not under qemu-user (arm64 stage).
-gtest_discover_tests(input_test TEST_FILTER -SmallFile.AnUnreadableFileIsAnErrorWithItsErrno)
+# A permission is only refused to an unprivileged user (CI runs as root): the EACCES cases run
+# only as nobody, in their own ctest below. Not under qemu-user (arm64 stage).
+set(_unprivileged SmallFile.AnUnreadableFileIsAnErrorWithItsErrno)
+string(APPEND _unprivileged ":RegularFile.AnUnreadableFileIsAnErrorWithItsErrno")
+gtest_discover_tests(input_test TEST_FILTER -${_unprivileged})
 if(NOT CMAKE_CROSSCOMPILING)
   find_program(SETPRIV setpriv REQUIRED)
   add_test(NAME input_small_file_unprivileged
     COMMAND ${SETPRIV} --reuid=65534 --regid=65534 --clear-groups
             $<TARGET_FILE:input_test>
-            --gtest_filter=SmallFile.AnUnreadableFileIsAnErrorWithItsErrno)
+            --gtest_filter=${_unprivileged})
   set_tests_properties(input_small_file_unprivileged PROPERTIES ENVIRONMENT "TMPDIR=/tmp")
 endif()
