@@ -66,7 +66,7 @@ DeviceRoutes::DeviceRoutes(DeviceReader& device, SessionStore& store,
     : device_(device), store_(store), state_dir_(std::move(state_dir)) {
   // At start, so a damaged file is set aside and logged now, not at some later request.
   std::lock_guard lock(mutex_);
-  read_file_locked(pending_, state_dir_.root() / kPendingSelfTestFile);
+  read_file_locked(pending_, state_dir_.root() / StateDir::kPendingSelfTestFile);
   if (const std::string latest = session_id(); !latest.empty()) session_tests_locked(latest);
 }
 
@@ -80,20 +80,17 @@ void DeviceRoutes::read_file_locked(SelfTests& tests, const std::filesystem::pat
   }
   tests.file_read = true;
   if (!read.text && !read.not_a_file) return;  // absent: nothing kept yet
-  const json stored = read.text ? json::parse(*read.text, nullptr, false) : json();
-  const auto list = stored.is_object() ? stored.find("self_tests") : stored.end();
-  const bool valid =
-      stored.is_object() && list != stored.end() && list->is_array() &&
-      std::all_of(list->begin(), list->end(), [](const json& test) { return test.is_object(); });
-  if (!valid) {
-    // As the state dir does at load: never written over, kept for a person to look at.
+  std::optional<json> list = read.text ? parse_self_tests(*read.text) : std::nullopt;
+  if (!list) {
+    // StateDir::load set a file damaged by then aside (listed in /status); one damaged since
+    // is not written over either, kept for a person to look at.
     const auto moved = storage::set_aside(file);
     log::warning("state dir: " + file.string() + " is damaged; set aside as " +
                  (moved ? moved->string() : std::string("(rename failed)")) +
                  ", its self-tests are not loaded");
     return;
   }
-  json merged = *list;
+  json merged = std::move(*list);
   for (json& test : tests.list) merged.push_back(std::move(test));
   tests.list = std::move(merged);
 }
@@ -113,9 +110,9 @@ bool DeviceRoutes::store_session_tests_locked(const std::string& session_id) {
 }
 
 void DeviceRoutes::write_pending_locked() {
-  read_file_locked(pending_, state_dir_.root() / kPendingSelfTestFile);
+  read_file_locked(pending_, state_dir_.root() / StateDir::kPendingSelfTestFile);
   if (!pending_.file_read) return;
-  if (auto error = storage::write_file_atomic({state_dir_.root(), kPendingSelfTestFile},
+  if (auto error = storage::write_file_atomic({state_dir_.root(), StateDir::kPendingSelfTestFile},
                                               json{{"self_tests", pending_.list}}.dump(2) + "\n"))
     log::warning("storage: the pending self-tests are kept in memory only: " + *error);
 }

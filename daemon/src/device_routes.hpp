@@ -29,9 +29,6 @@ class DeviceRoutes {
   // in ~3 ms and a self-test in ~45 ms (HIL); a USB-serial adapter adds up to 16 ms each way.
   static constexpr std::chrono::milliseconds kCommandTimeout{2000};
 
-  // The pending self-tests' file, in the state dir beside sessions/.
-  static constexpr const char* kPendingSelfTestFile = "pending_selftest.json";
-
   // Reads the pending self-tests and the latest session's self-tests from `state_dir` (after
   // store.load()).
   DeviceRoutes(DeviceReader& device, SessionStore& store, std::filesystem::path state_dir);

@@ -195,6 +195,15 @@ void load_documents(const fs::path& directory, StateDir::Loaded::Entry& entry,
 
 }  // namespace
 
+std::optional<json> parse_self_tests(const std::string& text) {
+  const json stored = json::parse(text, nullptr, false);
+  const auto list = stored.is_object() ? stored.find("self_tests") : stored.end();
+  if (list == stored.end() || !list->is_array() ||
+      !std::all_of(list->begin(), list->end(), [](const json& test) { return test.is_object(); }))
+    return std::nullopt;
+  return *list;
+}
+
 json sequenced_document_json(const SequencedDocument& kind, std::uint64_t result_seq,
                              const std::string& made_at, const json& document) {
   return {{"result_seq", result_seq}, {kind.time_key, made_at}, {kind.key, document}};
@@ -348,6 +357,16 @@ void StateDir::load_latest_result(Loaded& into) const {
   }
 }
 
+// Sets a damaged self-tests file aside here, so /status lists it with the others; DeviceRoutes
+// reads what is left. One that cannot be read is DeviceRoutes' to report (it keeps the tests
+// in memory until it can).
+void StateDir::check_self_tests(const fs::path& file, Loaded& into) const {
+  const storage::StateFileText read = storage::read_state_file(file);
+  if (!read.text || parse_self_tests(*read.text)) return;
+  log::warning("state dir: " + file.string() + " is damaged; set aside as " +
+               set_aside(file, into) + ", its self-tests are not loaded");
+}
+
 StateDir::Loaded StateDir::load() const {
   Loaded loaded;
   const fs::path sessions_dir = root_ / "sessions";
@@ -382,6 +401,10 @@ StateDir::Loaded StateDir::load() const {
       load_samples(loaded.sessions[index], newest, loaded);
   }
   load_latest_result(loaded);
+  // The self-tests DeviceRoutes reads back at start: the pending ones and the newest session's.
+  check_self_tests(root_ / kPendingSelfTestFile, loaded);
+  if (!loaded.sessions.empty())
+    check_self_tests(session_file(loaded.sessions.back().session.id, kSelfTestFile).full(), loaded);
   // Above every stored result_seq (latest_result.json's too), in the order just sorted: the
   // same numbers at every start until they are written back.
   for (auto& entry : loaded.sessions) {

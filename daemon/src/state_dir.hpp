@@ -13,9 +13,11 @@
 //                                {result_seq, verified_at, verification}; one written before
 //                                verifications had a result_seq is numbered at load (load())
 //   sessions/<id>/selftest.json  its self-tests (POST /selftest) {self_tests: [...]}; read back
-//                                by DeviceRoutes, not here. Like result.json and
+//                                by DeviceRoutes, not here: load() only sets the newest
+//                                session's aside when damaged. Like result.json and
 //                                verification.json, written only once session.json is on disk
-//   pending_selftest.json        self-tests run while no session collected (DeviceRoutes)
+//   pending_selftest.json        self-tests run while no session collected (DeviceRoutes; set
+//                                aside by load() when damaged, as selftest.json)
 //   latest_result.json           the newest fit of any session {session_id, ..., result};
 //                                ignored at load when that session is not loaded (removed)
 //   on-result/<result_seq>.json  a run file of the on-result hook (ResultHook; not read here)
@@ -52,6 +54,8 @@ class StateDir {
   static constexpr const char* kResultFile = "result.json";
   static constexpr const char* kVerificationFile = "verification.json";
   static constexpr const char* kSelfTestFile = "selftest.json";
+  // The pending self-tests' file, beside sessions/.
+  static constexpr const char* kPendingSelfTestFile = "pending_selftest.json";
   // session.json's layout and format_version are Session's (to_file_json, from_json).
 
   explicit StateDir(std::filesystem::path root) : root_(std::move(root)) {}
@@ -101,9 +105,14 @@ class StateDir {
   void load_session(const std::filesystem::path& directory, Loaded& into) const;
   void load_samples(Loaded::Entry& entry, bool newest, Loaded& into) const;
   void load_latest_result(Loaded& into) const;
+  void check_self_tests(const std::filesystem::path& file, Loaded& into) const;
 
   const std::filesystem::path root_;
 };
+
+// The list of a self-tests file ({"self_tests": [{...}, ...]}: selftest.json,
+// pending_selftest.json), nullopt when `text` is no such document (damaged).
+std::optional<nlohmann::json> parse_self_tests(const std::string& text);
 
 // A session's document kept with the result_seq it was made under:
 // {"result_seq": N, <time_key>: "ISO 8601 UTC", <key>: {...}} (result.json adds "verdict").

@@ -306,7 +306,8 @@ TEST(DeviceApi, SelfTestsOnDiskAreReadBackAfterARestartAndNeverOverwritten) {
 }
 
 // A selftest.json that does not parse (cut short) is set aside at start with a log line naming
-// it, never written over, and the session's self-tests start anew.
+// it, listed in /status storage.set_aside as every file set aside is, never written over, and
+// the session's self-tests start anew.
 TEST(DeviceApi, ACutSelftestJsonIsSetAsideAtStartAndNotOverwritten) {
   auto daemon = start_daemon({"--device", "sim:rate=75"});
   const auto started = daemon->post("/start", "{}");
@@ -332,9 +333,39 @@ TEST(DeviceApi, ACutSelftestJsonIsSetAsideAtStartAndNotOverwritten) {
   EXPECT_EQ(read_text(aside[0]), cut);
   const std::string logged = file.string() + " is damaged; set aside as " + aside[0].string();
   EXPECT_NE(daemon->log_text().find(logged), std::string::npos) << daemon->log_text();
+  const auto status = daemon->get("/status");
+  ASSERT_EQ(status.status, 200) << status.body;
+  EXPECT_EQ(status.json()["storage"]["set_aside"], json::array({aside[0].string()})) << status.body;
+  EXPECT_EQ(status.json()["storage"]["ok"], true) << status.body;
   const auto device = daemon->get("/device");
   ASSERT_EQ(device.status, 200) << device.body;
   EXPECT_EQ(device.json()["self_tests"], json::array());
+}
+
+// So is a damaged pending_selftest.json; the daemon runs on and keeps the next pending test.
+TEST(DeviceApi, ADamagedPendingSelftestJsonIsSetAsideAndListedInStatus) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  daemon->send_signal(SIGTERM);
+  ASSERT_TRUE(daemon->wait_exit(30s));
+  const fs::path pending = daemon->state_dir() / "pending_selftest.json";
+  const std::string damaged = R"({"self_tests": "none"})";
+  std::ofstream(pending, std::ios::trunc) << damaged;
+
+  daemon->start();
+  ASSERT_TRUE(daemon->wait_healthy(30s)) << daemon->log_text();
+  const auto status = daemon->get("/status");
+  ASSERT_EQ(status.status, 200) << status.body;
+  const json set_aside = status.json()["storage"]["set_aside"];
+  ASSERT_EQ(set_aside.size(), 1u) << status.body;
+  const std::string aside = set_aside[0];
+  EXPECT_EQ(aside.rfind(pending.string() + ".corrupt-", 0), 0u) << aside;
+  EXPECT_EQ(read_text(aside), damaged);
+  EXPECT_NE(daemon->log_text().find(pending.string() + " is damaged; set aside as " + aside),
+            std::string::npos)
+      << daemon->log_text();
+  const auto test = daemon->post("/selftest");
+  ASSERT_EQ(test.status, 200) << test.body;
+  EXPECT_EQ(read_json(pending)["self_tests"], json::array({test.json()}));
 }
 
 // A self-test run before the first session is the device's pending self-test: shown by
