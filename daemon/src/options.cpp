@@ -142,7 +142,8 @@ const std::vector<DaemonOption>& option_table() {
        OnReload::restart,
        same_as<&Options::input_units>},
       {{{"listen", "HOST:PORT", "127.0.0.1:8750",
-         "HTTP address (beyond loopback needs --token-file or --token-credential)"},
+         cli::lasting_text(std::string("HTTP address; beyond loopback give a token with ") +
+                           kTokenWays)},
         [](Options& o, const std::string& v) {
           const auto colon = v.rfind(':');
           if (colon == std::string::npos || colon == 0)

@@ -16,6 +16,11 @@ namespace magcal::daemon {
 
 enum class LogLevel { error = 3, warning = 4, notice = 5, info = 6, debug = 7 };  // syslog numbers
 
+// Every way magcald takes a bearer token (each also a config key, without the dashes): named by
+// --listen's help and by the refusal of a listener beyond loopback without a token.
+inline constexpr const char* kTokenWays =
+    "--token-file FILE or --token-credential NAME (a systemd credential, LoadCredential=)";
+
 struct Options {
   std::string device = "sim";  // tty path, "sim" or "sim:key=value,..."
   int baud = 115200;           // serial speed, bits/s

@@ -291,6 +291,36 @@ TEST(Daemon, ConfigFileErrorsAreNamedAndFlagsOverrideTheFile) {
   EXPECT_TRUE(wait_until([&] { return good->status()["device"]["stale"] == true; }, 3s));
 }
 
+// Beyond loopback without a token: refused with every way a token can be given, the systemd
+// credential the packaged unit uses included, as --help's line for --listen names them.
+TEST(Daemon, AListenerBeyondLoopbackWithoutATokenIsRefusedNamingEveryWayToGiveOne) {
+  const std::string ways =
+      "--token-file FILE or --token-credential NAME (a systemd credential, LoadCredential=)";
+  DaemonConfig config;
+  config.add_listen = false;
+  config.args = {"--device", "sim", "--listen", "0.0.0.0:0"};
+  DaemonProcess daemon(config);
+  daemon.start();
+  const auto status = daemon.wait_exit(10s);
+  ASSERT_TRUE(status) << daemon.log_text();
+  EXPECT_EQ(exit_code(*status), 2) << daemon.log_text();
+  EXPECT_NE(daemon.log_text().find("--listen: refusing to listen on '0.0.0.0' without a token: "
+                                   "a listener beyond loopback needs a bearer token; give one "
+                                   "with " +
+                                   ways),
+            std::string::npos)
+      << daemon.log_text();
+
+  TempDir scratch("magcald-help");
+  const RunResult help = run({magcald_path().string(), "--help"}, scratch.path(), 10s);
+  EXPECT_EQ(help.exit_code, 0) << help.err;
+  EXPECT_NE(help.out.find("beyond loopback give a token with --token-file FILE or"),
+            std::string::npos)
+      << help.out;
+  EXPECT_NE(help.out.find("--token-credential NAME (a systemd credential"), std::string::npos)
+      << help.out;
+}
+
 TEST(Daemon, AConfigKeySetTwiceStopsStartUpAndALeadingByteOrderMarkDoesNot) {
   TempDir dir("magcald-conf");
   const fs::path conf = dir.path() / "magcald.conf";

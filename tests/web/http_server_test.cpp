@@ -101,6 +101,31 @@ TEST(BearerToken, ComparesWholeTokens) {
   EXPECT_FALSE(bearer_token_matches(with_nul, "abc"));
 }
 
+// The program says how it takes a token; the refusal passes that on word for word.
+TEST(ServerConfig, TheRefusalWithoutATokenNamesTheProgramsWaysToGiveOne) {
+  RecordingService service;
+  ServerOptions options;
+  options.host = "0.0.0.0";
+  options.token_ways = "--way-one or --way-two (a credential)";
+  try {
+    HttpServer server(service, options);
+    ADD_FAILURE() << "accepted 0.0.0.0 without a token";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_EQ(std::string(e.what()),
+              "refusing to listen on '0.0.0.0' without a token: a listener beyond loopback needs "
+              "a bearer token; give one with --way-one or --way-two (a credential)");
+  }
+  options.token_ways.clear();
+  try {
+    HttpServer server(service, options);
+    ADD_FAILURE() << "accepted 0.0.0.0 without a token";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_EQ(std::string(e.what()),
+              "refusing to listen on '0.0.0.0' without a token: a listener beyond loopback needs "
+              "a bearer token");
+  }
+}
+
 TEST(ServerConfig, RefusesNonLoopbackWithoutToken) {
   RecordingService service;
   for (const std::string host : {"0.0.0.0", "::", "192.168.1.20", "rig.example"}) {

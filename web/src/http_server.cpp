@@ -1072,9 +1072,10 @@ ServerOptions checked(ServerOptions options) {
     throw std::invalid_argument("the bearer token is empty; give a non-empty token or none");
   }
   if (!options.token && !is_loopback_host(options.host)) {
-    throw std::invalid_argument("refusing to listen on '" + options.host +
-                                "' without a token: a listener beyond loopback needs a bearer "
-                                "token (--token-file)");
+    throw std::invalid_argument(
+        "refusing to listen on '" + options.host +
+        "' without a token: a listener beyond loopback needs a bearer token" +
+        (options.token_ways.empty() ? std::string() : "; give one with " + options.token_ways));
   }
   if (options.port < 0 || options.port > 65535) {
     throw std::invalid_argument("port " + std::to_string(options.port) + " is out of range");

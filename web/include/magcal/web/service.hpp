@@ -90,6 +90,9 @@ struct ServerOptions {
   std::string host = "127.0.0.1";
   int port = 8750;                   // 0 = any free port (tests)
   std::optional<std::string> token;  // bearer token; required for non-loopback hosts
+  // How the program is given a token ("--token-file FILE or ..."), which the refusal of a host
+  // beyond loopback without one names; "" names no way.
+  std::string token_ways;
   std::size_t max_body_bytes = 64 * 1024;
   std::size_t worker_threads = 8;
   std::chrono::milliseconds read_timeout{5000};
