@@ -5,6 +5,9 @@ set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(daemon_e2e_test e2e_test.cpp)
 target_link_libraries(daemon_e2e_test PRIVATE magcal_test_support magcal_sim magcal_protocol
   GTest::gtest_main magcal_warnings util)
+# /metrics as written before its table of metrics; a new metric adds its lines there too.
+target_compile_definitions(daemon_e2e_test PRIVATE
+  MAGCAL_METRICS_GOLDEN="${CMAKE_CURRENT_SOURCE_DIR}/metrics_with_a_session.prom")
 gtest_discover_tests(daemon_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 
 add_executable(daemon_unit_test unit_test.cpp)

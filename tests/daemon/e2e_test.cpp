@@ -9,12 +9,14 @@
 
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 
 #include "daemon_harness.hpp"
 #include "daemon_on.hpp"
 #include "magcal/sim/simulator.hpp"
 #include "process_run.hpp"
 #include "sim_bridge.hpp"
+#include "text_files.hpp"
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
@@ -98,6 +100,43 @@ TEST(Daemon, CollectStopFitResultAndTheErrorPaths) {
   EXPECT_NE(metrics.find("magcal_frames_ok_total 800\n"), std::string::npos) << metrics;
   EXPECT_NE(metrics.find("magcal_device_connected 1\n"), std::string::npos);
   EXPECT_NE(metrics.find("magcal_storage_ok 1\n"), std::string::npos);
+}
+
+// The daemon's part of /metrics (before the HTTP layer's, whose request counts follow the
+// harness's polling), its two clock readings masked.
+std::string daemon_metrics(const std::string& metrics) {
+  std::istringstream lines(metrics.substr(0, metrics.find("# HELP magcal_http_")));
+  std::string text;
+  for (std::string line; std::getline(lines, line);) {
+    for (const char* timed : {"magcal_last_frame_age_seconds ", "magcal_uptime_seconds "})
+      if (line.rfind(timed, 0) == 0) line = std::string(timed) + "X";
+    text += line + "\n";
+  }
+  return text;
+}
+
+// /metrics word for word, on a daemon with a fitted session and a hook: every family's HELP,
+// TYPE and value, in order, as written before the daemon's metrics became one table
+// (metrics_with_a_session.prom; a metric added or changed on purpose changes it there too).
+TEST(Daemon, MetricsOfADaemonWithASessionAreWrittenAsBefore) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {"--stale-after", "3600", "--on-result", "/bin/true"});
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  Bridge bridge(7);
+  bridge.send(pty, 600);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 10s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  std::string metrics;
+  ASSERT_TRUE(wait_until(
+      [&] {
+        metrics = daemon->get("/metrics").body;
+        return metrics.find("magcal_result_hook_runs_total 1\n") != std::string::npos;
+      },
+      10s))
+      << metrics;
+  const std::string golden = read_text(MAGCAL_METRICS_GOLDEN);
+  EXPECT_EQ(daemon_metrics(metrics), golden.substr(golden.find("# HELP ")));
 }
 
 TEST(Daemon, ResultAndSamplesIdenticalAfterRestart) {
