@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <memory>
 #include <sstream>
+#include <variant>
 
 #include "api_errors.hpp"
 #include "device_identity.hpp"
@@ -581,62 +582,118 @@ Reply DaemonService::selftest() {
   return device_routes_ ? device_routes_->self_test() : web::Service::selftest();
 }
 
+namespace {
+
+// What one scrape reads, taken once so every row sees the same moment.
+struct MetricInputs {
+  const DeviceStatus& device;
+  const StoreFigures& store;
+  const ResultHookFigures& hook;
+  std::uint64_t acceptance_passed;
+  std::uint64_t acceptance_failed;
+  double uptime_s;
+};
+
+// A count, or a measure in seconds: each written as the stream writes its type ("400", "-1",
+// "0.0133"), as /metrics always has.
+using MetricValue = std::variant<std::uint64_t, double>;
+
+// When a row is shown: the hook's only while a hook is configured, or once one left figures.
+enum class MetricShown { always, with_hook };
+
+struct MetricRow {
+  const char* name;  // after "magcal_"
+  const char* type;  // "counter" or "gauge"
+  const char* help;
+  MetricValue (*value)(const MetricInputs&);
+  MetricShown shown = MetricShown::always;
+};
+
+std::uint64_t flag(bool on) {
+  return on ? 1 : 0;
+}
+
+// The daemon's metrics after the decoder counters (protocol::kCounterFields), one row each, in
+// the order /metrics writes them.
+const MetricRow kMetrics[] = {
+    {"device_connected", "gauge", "1 when the device is open.",
+     [](const MetricInputs& in) -> MetricValue { return flag(in.device.connected); }},
+    {"device_stale", "gauge", "1 when connected but silent for --stale-after.",
+     [](const MetricInputs& in) -> MetricValue { return flag(in.device.stale); }},
+    {"device_reconnects_total", "counter", "Reopens of the device after a disconnect.",
+     [](const MetricInputs& in) -> MetricValue { return in.device.reconnects; }},
+    {"last_frame_age_seconds", "gauge", "Seconds since the last sample (-1 before any).",
+     [](const MetricInputs& in) -> MetricValue {
+       return in.device.last_frame_age_s.value_or(-1.0);
+     }},
+    {"session_collecting", "gauge", "1 while a session is collecting.",
+     [](const MetricInputs& in) -> MetricValue { return flag(in.store.collecting); }},
+    {"session_samples", "gauge", "Samples of the current (or latest) session.",
+     [](const MetricInputs& in) -> MetricValue { return in.store.session_samples; }},
+    {"samples_total", "counter", "Samples collected into sessions since start-up.",
+     [](const MetricInputs& in) -> MetricValue { return in.store.samples_total; }},
+    {"sessions", "gauge", "Sessions known (history).",
+     [](const MetricInputs& in) -> MetricValue { return std::uint64_t{in.store.sessions}; }},
+    {"result_seq", "counter", "Fits and verifications stored (grows with each).",
+     [](const MetricInputs& in) -> MetricValue { return in.store.result_seq; }},
+    {"storage_ok", "gauge", "1 when the last write to the state dir succeeded.",
+     [](const MetricInputs& in) -> MetricValue { return flag(in.store.storage_ok); }},
+    {"torn_lines_dropped_total", "counter", "Unterminated last sample lines dropped at start-up.",
+     [](const MetricInputs& in) -> MetricValue { return in.store.torn_lines_dropped; }},
+    {"files_set_aside_total", "counter", "Damaged state files renamed *.corrupt-*.",
+     [](const MetricInputs& in) -> MetricValue { return std::uint64_t{in.store.files_set_aside}; }},
+    {"samples_files_rewritten_total", "counter",
+     "Samples files deleted under the daemon and rewritten from memory.",
+     [](const MetricInputs& in) -> MetricValue {
+       return std::uint64_t{in.store.samples_files_rewritten};
+     }},
+    {"acceptance_passed_total", "counter", "Fits and verifications that passed their limits.",
+     [](const MetricInputs& in) -> MetricValue { return in.acceptance_passed; }},
+    {"acceptance_failed_total", "counter", "Fits and verifications that failed their limits.",
+     [](const MetricInputs& in) -> MetricValue { return in.acceptance_failed; }},
+    {"result_hook_runs_total", "counter", "Runs of the on_result hook.",
+     [](const MetricInputs& in) -> MetricValue { return in.hook.runs; }, MetricShown::with_hook},
+    {"result_hook_failures_total", "counter",
+     "on_result runs that failed (non-zero exit, signal, timeout, not started).",
+     [](const MetricInputs& in) -> MetricValue { return in.hook.failures; },
+     MetricShown::with_hook},
+    {"result_hook_timeouts_total", "counter", "on_result runs killed at the timeout.",
+     [](const MetricInputs& in) -> MetricValue { return in.hook.timeouts; },
+     MetricShown::with_hook},
+    {"result_hook_dropped_total", "counter", "Results not handed to a hook far behind.",
+     [](const MetricInputs& in) -> MetricValue { return in.hook.dropped; }, MetricShown::with_hook},
+    {"result_hook_unsent_total", "counter",
+     "Results queued or running when magcald stopped or a reload removed the hook.",
+     [](const MetricInputs& in) -> MetricValue { return in.hook.unsent; }, MetricShown::with_hook},
+    {"uptime_seconds", "gauge", "Seconds since start-up.",
+     [](const MetricInputs& in) -> MetricValue { return in.uptime_s; }},
+};
+
+}  // namespace
+
 std::string DaemonService::metrics() {
   const DeviceStatus device = device_.status();
   const StoreFigures figures = store_.figures();
-  web::PrometheusText out;
-  auto metric = [&](std::string_view name, const char* type, std::string_view help, auto value) {
-    out.metric(name, type, help, value);
-  };
-  for (const auto& field : protocol::kCounterFields)
-    metric(std::string(field.name) + "_total", "counter", field.help,
-           device.counters.*field.member);
-  metric("device_connected", "gauge", "1 when the device is open.", device.connected ? 1 : 0);
-  metric("device_stale", "gauge", "1 when connected but silent for --stale-after.",
-         device.stale ? 1 : 0);
-  metric("device_reconnects_total", "counter", "Reopens of the device after a disconnect.",
-         device.reconnects);
-  metric("last_frame_age_seconds", "gauge", "Seconds since the last sample (-1 before any).",
-         device.last_frame_age_s.value_or(-1.0));
-  metric("session_collecting", "gauge", "1 while a session is collecting.",
-         figures.collecting ? 1 : 0);
-  metric("session_samples", "gauge", "Samples of the current (or latest) session.",
-         figures.session_samples);
-  metric("samples_total", "counter", "Samples collected into sessions since start-up.",
-         figures.samples_total);
-  metric("sessions", "gauge", "Sessions known (history).", figures.sessions);
-  metric("result_seq", "counter", "Fits and verifications stored (grows with each).",
-         figures.result_seq);
-  metric("storage_ok", "gauge", "1 when the last write to the state dir succeeded.",
-         figures.storage_ok ? 1 : 0);
-  metric("torn_lines_dropped_total", "counter",
-         "Unterminated last sample lines dropped at start-up.", figures.torn_lines_dropped);
-  metric("files_set_aside_total", "counter", "Damaged state files renamed *.corrupt-*.",
-         figures.files_set_aside);
-  metric("samples_files_rewritten_total", "counter",
-         "Samples files deleted under the daemon and rewritten from memory.",
-         figures.samples_files_rewritten);
-  metric("acceptance_passed_total", "counter", "Fits and verifications that passed their limits.",
-         acceptance_passed_.load());
-  metric("acceptance_failed_total", "counter", "Fits and verifications that failed their limits.",
-         acceptance_failed_.load());
   const ResultHookFigures hook = hook_ != nullptr ? hook_->figures() : ResultHookFigures{};
+  const MetricInputs inputs{
+      device,
+      figures,
+      hook,
+      acceptance_passed_.load(),
+      acceptance_failed_.load(),
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count()};
   // Still shown after a reload removed the hook, so the results it left unsent are seen.
-  if (hook_ != nullptr && (hook_->configured() || hook.runs + hook.dropped + hook.unsent > 0)) {
-    metric("result_hook_runs_total", "counter", "Runs of the on_result hook.", hook.runs);
-    metric("result_hook_failures_total", "counter",
-           "on_result runs that failed (non-zero exit, signal, timeout, not started).",
-           hook.failures);
-    metric("result_hook_timeouts_total", "counter", "on_result runs killed at the timeout.",
-           hook.timeouts);
-    metric("result_hook_dropped_total", "counter", "Results not handed to a hook far behind.",
-           hook.dropped);
-    metric("result_hook_unsent_total", "counter",
-           "Results queued or running when magcald stopped or a reload removed the hook.",
-           hook.unsent);
+  const bool hook_shown =
+      hook_ != nullptr && (hook_->configured() || hook.runs + hook.dropped + hook.unsent > 0);
+  web::PrometheusText out;
+  for (const auto& field : protocol::kCounterFields)
+    out.metric(std::string(field.name) + "_total", "counter", field.help,
+               device.counters.*field.member);
+  for (const MetricRow& row : kMetrics) {
+    if (row.shown == MetricShown::with_hook && !hook_shown) continue;
+    std::visit([&](auto value) { out.metric(row.name, row.type, row.help, value); },
+               row.value(inputs));
   }
-  metric("uptime_seconds", "gauge", "Seconds since start-up.",
-         std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count());
   return out.str();
 }
 
