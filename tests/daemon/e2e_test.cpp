@@ -9,12 +9,14 @@
 
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 
 #include "daemon_harness.hpp"
 #include "daemon_on.hpp"
 #include "magcal/sim/simulator.hpp"
 #include "process_run.hpp"
 #include "sim_bridge.hpp"
+#include "text_files.hpp"
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
@@ -98,6 +100,43 @@ TEST(Daemon, CollectStopFitResultAndTheErrorPaths) {
   EXPECT_NE(metrics.find("magcal_frames_ok_total 800\n"), std::string::npos) << metrics;
   EXPECT_NE(metrics.find("magcal_device_connected 1\n"), std::string::npos);
   EXPECT_NE(metrics.find("magcal_storage_ok 1\n"), std::string::npos);
+}
+
+// The daemon's part of /metrics (before the HTTP layer's, whose request counts follow the
+// harness's polling), its two clock readings masked.
+std::string daemon_metrics(const std::string& metrics) {
+  std::istringstream lines(metrics.substr(0, metrics.find("# HELP magcal_http_")));
+  std::string text;
+  for (std::string line; std::getline(lines, line);) {
+    for (const char* timed : {"magcal_last_frame_age_seconds ", "magcal_uptime_seconds "})
+      if (line.rfind(timed, 0) == 0) line = std::string(timed) + "X";
+    text += line + "\n";
+  }
+  return text;
+}
+
+// /metrics word for word, on a daemon with a fitted session and a hook: every family's HELP,
+// TYPE and value, in order, as written before the daemon's metrics became one table
+// (metrics_with_a_session.prom; a metric added or changed on purpose changes it there too).
+TEST(Daemon, MetricsOfADaemonWithASessionAreWrittenAsBefore) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {"--stale-after", "3600", "--on-result", "/bin/true"});
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  Bridge bridge(7);
+  bridge.send(pty, 600);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 10s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  std::string metrics;
+  ASSERT_TRUE(wait_until(
+      [&] {
+        metrics = daemon->get("/metrics").body;
+        return metrics.find("magcal_result_hook_runs_total 1\n") != std::string::npos;
+      },
+      10s))
+      << metrics;
+  const std::string golden = read_text(MAGCAL_METRICS_GOLDEN);
+  EXPECT_EQ(daemon_metrics(metrics), golden.substr(golden.find("# HELP ")));
 }
 
 TEST(Daemon, ResultAndSamplesIdenticalAfterRestart) {
@@ -289,6 +328,36 @@ TEST(Daemon, ConfigFileErrorsAreNamedAndFlagsOverrideTheFile) {
   EXPECT_EQ(good->status()["device"]["path"], pty.slave_path());
   // And the file's stale-after took effect: nothing was sent, so it turns stale fast.
   EXPECT_TRUE(wait_until([&] { return good->status()["device"]["stale"] == true; }, 3s));
+}
+
+// Beyond loopback without a token: refused with every way a token can be given, the systemd
+// credential the packaged unit uses included, as --help's line for --listen names them.
+TEST(Daemon, AListenerBeyondLoopbackWithoutATokenIsRefusedNamingEveryWayToGiveOne) {
+  const std::string ways =
+      "--token-file FILE or --token-credential NAME (a systemd credential, LoadCredential=)";
+  DaemonConfig config;
+  config.add_listen = false;
+  config.args = {"--device", "sim", "--listen", "0.0.0.0:0"};
+  DaemonProcess daemon(config);
+  daemon.start();
+  const auto status = daemon.wait_exit(10s);
+  ASSERT_TRUE(status) << daemon.log_text();
+  EXPECT_EQ(exit_code(*status), 2) << daemon.log_text();
+  EXPECT_NE(daemon.log_text().find("--listen: refusing to listen on '0.0.0.0' without a token: "
+                                   "a listener beyond loopback needs a bearer token; give one "
+                                   "with " +
+                                   ways),
+            std::string::npos)
+      << daemon.log_text();
+
+  TempDir scratch("magcald-help");
+  const RunResult help = run({magcald_path().string(), "--help"}, scratch.path(), 10s);
+  EXPECT_EQ(help.exit_code, 0) << help.err;
+  EXPECT_NE(help.out.find("beyond loopback give a token with --token-file FILE or"),
+            std::string::npos)
+      << help.out;
+  EXPECT_NE(help.out.find("--token-credential NAME (a systemd credential"), std::string::npos)
+      << help.out;
 }
 
 TEST(Daemon, AConfigKeySetTwiceStopsStartUpAndALeadingByteOrderMarkDoesNot) {
