@@ -464,9 +464,51 @@ std::string samples_reply_header(const std::string& chip, ChipSource chip_source
          storage::samples_header(units);
 }
 
+// The next sample of `file` as the check pass counted it (a header or malformed line is passed
+// over, as it was there); false at the file's end, a torn line or a read error.
+bool next_file_sample(storage::SamplesReader& file, Eigen::Vector3d& sample) {
+  for (;;) {
+    switch (file.next(sample)) {
+      case storage::SamplesReader::Line::sample:
+        return true;
+      case storage::SamplesReader::Line::header:
+      case storage::SamplesReader::Line::bad:
+        break;
+      case storage::SamplesReader::Line::torn:
+      case storage::SamplesReader::Line::end:
+      case storage::SamplesReader::Line::error:
+        return false;
+    }
+  }
+}
+
+// Up to kFileSliceSamples of the `left` rows still to send, from `file` into `piece`. False,
+// logged, when the file no longer holds them: the reply is then cut (no final chunk), never
+// shorter.
+constexpr std::size_t kFileSliceSamples = 8192;
+bool file_rows(storage::SamplesReader& file, std::size_t& left, std::string& piece,
+               const std::string& path) {
+  piece.reserve(std::min(left, kFileSliceSamples) * 24);
+  Eigen::Vector3d sample;
+  for (std::size_t made = 0; left > 0 && made < kFileSliceSamples; ++made, --left) {
+    if (!next_file_sample(file, sample)) {
+      log::warning("GET " + path + " cut short with " + std::to_string(left) +
+                   " of its samples unsent: " +
+                   file.error().value_or("its samples.csv changed while it was sent"));
+      return false;
+    }
+    storage::append_sample_line(piece, sample);
+  }
+  return true;
+}
+
 }  // namespace
 
 Reply DaemonService::samples(std::size_t from) {
+  return memory_samples(from, "/samples");
+}
+
+Reply DaemonService::memory_samples(std::size_t from, const std::string& path) {
   const auto extent = store_.sample_extent();
   if (!extent) return api_error(404, ApiError::no_session, "there is no session yet");
   // The rows are those the session held when the request came; a collecting session's later
@@ -479,37 +521,75 @@ Reply DaemonService::samples(std::size_t from) {
                    {"X-Magcal-Samples-Next", std::to_string(end)}};
   // Copied and formatted a slice at a time, so a reply holds ~0.4 MB whatever the session's size.
   constexpr std::size_t kSliceSamples = 8192;
-  reply.stream = [this, id = extent->session_id, next = std::min(from, end), end,
-                  header = std::move(header)](std::string& piece) mutable {
+  reply.stream = [this, id = extent->session_id, next = std::min(from, end), end, path,
+                  header = std::move(header),
+                  file = std::shared_ptr<storage::SamplesReader>()](std::string& piece) mutable {
     piece.clear();
     if (!header.empty()) {
       piece.swap(header);  // the header goes alone, so an empty range is the header only
       return true;
     }
     if (next >= end) return true;  // empty: the body is complete
-    const auto slice = store_.copy_samples(next, std::min(next + kSliceSamples, end));
-    // Another session started while this one was being sent: its rows are not this reply's.
-    if (!slice || slice->session_id != id || slice->samples.empty()) return false;
-    piece.reserve(slice->samples.size() * 24);
-    for (const auto& sample : slice->samples) storage::append_sample_line(piece, sample);
-    next += slice->samples.size();
-    return true;
+    if (!file) {
+      const auto slice = store_.copy_samples(next, std::min(next + kSliceSamples, end));
+      if (slice && slice->session_id == id && !slice->samples.empty()) {
+        piece.reserve(slice->samples.size() * 24);
+        for (const auto& sample : slice->samples) storage::append_sample_line(piece, sample);
+        next += slice->samples.size();
+        return true;
+      }
+      // Another session started meanwhile and memory holds its rows now. The stop wrote this
+      // one's to its samples.csv (a disk error may keep some pending: refused below), so the
+      // rest comes from there rather than being kept in memory beside the next session's.
+      file = rest_from_file(id, next, end, path);
+      if (!file) return false;
+    }
+    std::size_t left = end - next;
+    const bool more = file_rows(*file, left, piece, path);
+    next = end - left;
+    return more;
   };
   return reply;
+}
+
+std::shared_ptr<storage::SamplesReader> DaemonService::rest_from_file(const std::string& id,
+                                                                      std::size_t next,
+                                                                      std::size_t end,
+                                                                      const std::string& path) {
+  const auto cut = [&](const std::string& why) {
+    log::warning("GET " + path + " cut short with " + std::to_string(end - next) +
+                 " of its samples unsent: session '" + id + "' is no longer the newest and " + why);
+    return nullptr;
+  };
+  std::string why;
+  auto found = store_.session_samples_file(id, &why);
+  if (!found) return cut(why);
+  if (!found->file) return cut("its samples in memory changed");
+  if (found->samples < end)
+    return cut("its samples.csv holds " + std::to_string(found->samples) + " of the " +
+               std::to_string(end) + " samples announced");
+  Eigen::Vector3d sample;
+  for (std::size_t skipped = 0; skipped < next; ++skipped)
+    if (!next_file_sample(*found->file, sample))
+      return cut(found->file->error().value_or("its samples.csv changed while it was read"));
+  log::info("GET " + path + ": session '" + id + "' is no longer the newest; its samples from " +
+            std::to_string(next) + " on are sent from its samples.csv");
+  return std::move(found->file);
 }
 
 Reply DaemonService::session_samples(const std::string& id) {
   if (!store_.session_json(id))
     return api_error(404, ApiError::no_such_session, "no session '" + id + "'");
+  const std::string path = "/sessions/" + id + "/samples";
   // The newest session is in memory: served as /samples serves it, a slice at a time.
   if (const auto extent = store_.sample_extent(); extent && extent->session_id == id)
-    return samples(0);
+    return memory_samples(0, path);
   std::string why;
   auto found = store_.session_samples_file(id, &why);
   if (!found)
     return api_error(409, ApiError::samples_unavailable,
                      "the samples of session '" + id + "' cannot be read: " + why);
-  if (!found->file) return samples(0);  // it is the current session
+  if (!found->file) return memory_samples(0, path);  // it is the current session
   Reply reply;
   reply.content_type = "text/csv; charset=utf-8";
   reply.headers = {{"X-Magcal-Session", id},
@@ -518,37 +598,15 @@ Reply DaemonService::session_samples(const std::string& id) {
   // rows are its second pass, read and formatted a slice at a time, so a reply holds one slice
   // whatever the file's length. A file that no longer holds them (cut, rewritten in place)
   // cuts the reply short: the client sees no final chunk, never a shorter CSV.
-  static constexpr std::size_t kSliceSamples = 8192;
   reply.stream = [file = std::move(found->file), left = found->samples,
                   header = samples_reply_header(found->chip, found->chip_source, found->units),
-                  id](std::string& piece) mutable {
+                  path](std::string& piece) mutable {
     piece.clear();
     if (!header.empty()) {
       piece.swap(header);
       return true;
     }
-    piece.reserve(std::min(left, kSliceSamples) * 24);
-    Eigen::Vector3d sample;
-    for (std::size_t made = 0; left > 0 && made < kSliceSamples;) {
-      switch (file->next(sample)) {
-        case storage::SamplesReader::Line::sample:
-          storage::append_sample_line(piece, sample);
-          --left;
-          ++made;
-          break;
-        case storage::SamplesReader::Line::header:
-        case storage::SamplesReader::Line::bad:  // dropped, as the check dropped it
-          break;
-        case storage::SamplesReader::Line::torn:
-        case storage::SamplesReader::Line::end:
-        case storage::SamplesReader::Line::error:
-          log::warning("GET /sessions/" + id + "/samples cut short with " + std::to_string(left) +
-                       " of its samples unsent: " +
-                       file->error().value_or("its samples.csv changed while it was sent"));
-          return false;
-      }
-    }
-    return true;  // an empty piece, once every row is out, ends the body
+    return file_rows(*file, left, piece, path);  // an empty piece, once every row is out, ends it
   };
   return reply;
 }

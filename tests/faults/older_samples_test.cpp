@@ -37,42 +37,45 @@ std::size_t peak_rss_kb(pid_t pid) {
   return 0;
 }
 
-// A state dir with two stopped sessions as magcald writes them: an older one of `count` samples
-// (rows in the shortest round-trip form, as magcald formats them) and a newer one of 10.
+// A stopped session `id` of `samples` samples in `state`, as magcald writes it (rows in the
+// shortest round-trip form, as magcald formats them). Returns its samples.csv.
+std::filesystem::path write_session(const std::filesystem::path& state, const std::string& id,
+                                    int samples) {
+  const auto dir = state / "sessions" / id;
+  std::filesystem::create_directories(dir);
+  write_text(
+      dir / "session.json",
+      R"({"id": ")" + id + R"(", "label": null, "state": "stopped", )" +
+          R"("started_at": "2026-12-01T12:00:00Z", "stopped_at": "2026-12-01T13:00:00Z", )" +
+          R"("samples": )" + std::to_string(samples) +
+          R"(, "rate_hz": 75.0, "stop_reason": "requested", "coverage": {"fraction": 0.0, )" +
+          R"("regions_total": 100, "regions_hit": 0, "hit": ")" + std::string(100, '0') +
+          R"("}, "has_result": false, "max_samples": 5000000, "duration_s": null, )" +
+          R"("auto_stop_coverage": null, "bridge": null, "chip": "hmc5883l", )" +
+          R"("units": "uT", "chip_source": "device", "result_acceptance": null, )" +
+          R"("format_version": 2})" + "\n");
+  std::string text = "x_uT,y_uT,z_uT\n";
+  char line[96];
+  for (int i = 0; i < samples; ++i) {
+    const double u = -1 + 2.0 * (i + 0.5) / samples, phi = 2.39996 * i;
+    const double axes[3] = {50 * std::sqrt(1 - u * u) * std::cos(phi) + 10,
+                            50 * std::sqrt(1 - u * u) * std::sin(phi) - 5, 50 * u + 3};
+    char* cursor = line;
+    for (int axis = 0; axis < 3; ++axis) {
+      cursor = std::to_chars(cursor, line + sizeof line, axes[axis]).ptr;
+      *cursor++ = axis < 2 ? ',' : '\n';
+    }
+    text.append(line, cursor);
+  }
+  write_text(dir / "samples.csv", text);
+  return dir / "samples.csv";
+}
+
+// A state dir with two stopped sessions: an older one of `count` samples and a newer one of 10.
 // Returns the older one's samples.csv.
 std::filesystem::path write_two_sessions(const std::filesystem::path& state, int count) {
-  const auto write_session = [&](const std::string& id, int samples) {
-    const auto dir = state / "sessions" / id;
-    std::filesystem::create_directories(dir);
-    write_text(
-        dir / "session.json",
-        R"({"id": ")" + id + R"(", "label": null, "state": "stopped", )" +
-            R"("started_at": "2026-12-01T12:00:00Z", "stopped_at": "2026-12-01T13:00:00Z", )" +
-            R"("samples": )" + std::to_string(samples) +
-            R"(, "rate_hz": 75.0, "stop_reason": "requested", "coverage": {"fraction": 0.0, )" +
-            R"("regions_total": 100, "regions_hit": 0, "hit": ")" + std::string(100, '0') +
-            R"("}, "has_result": false, "max_samples": 5000000, "duration_s": null, )" +
-            R"("auto_stop_coverage": null, "bridge": null, "chip": "hmc5883l", )" +
-            R"("units": "uT", "chip_source": "device", "result_acceptance": null, )" +
-            R"("format_version": 2})" + "\n");
-    std::string text = "x_uT,y_uT,z_uT\n";
-    char line[96];
-    for (int i = 0; i < samples; ++i) {
-      const double u = -1 + 2.0 * (i + 0.5) / samples, phi = 2.39996 * i;
-      const double axes[3] = {50 * std::sqrt(1 - u * u) * std::cos(phi) + 10,
-                              50 * std::sqrt(1 - u * u) * std::sin(phi) - 5, 50 * u + 3};
-      char* cursor = line;
-      for (int axis = 0; axis < 3; ++axis) {
-        cursor = std::to_chars(cursor, line + sizeof line, axes[axis]).ptr;
-        *cursor++ = axis < 2 ? ',' : '\n';
-      }
-      text.append(line, cursor);
-    }
-    write_text(dir / "samples.csv", text);
-    return dir / "samples.csv";
-  };
-  const auto older = write_session("20261201-120000-1", count);
-  write_session("20261201-140000-2", 10);
+  const auto older = write_session(state, "20261201-120000-1", count);
+  write_session(state, "20261201-140000-2", 10);
   return older;
 }
 
@@ -212,4 +215,62 @@ TEST(OlderSessionSamples, AFileCutWhileItIsSentEndsTheReplyWithoutItsFinalChunk)
   // Served whole again once the file holds the samples again.
   write_text(file, text);
   EXPECT_TRUE(daemon->get("/sessions/20261201-120000-1/samples").body == whole);
+}
+
+// The newest session is sent from memory; when the next session starts mid-reply, memory holds
+// the new one's rows, and the reply goes on from the stopped session's samples.csv to its end.
+// (Before, the reply was cut there with nothing logged.)
+TEST(NewestSessionSamples, GoOnFromItsFileWhenTheNextSessionStartsMidReply) {
+  TempDir state("magcal-newest-samples");
+  write_session(state.path(), "20261201-120000-1", 10);
+  const auto file = write_session(state.path(), "20261201-140000-2", 300'000);
+  const std::string text = read_text(file);
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+  int started = 0;
+  // ~17 MB: more than the daemon's socket buffers can hold ahead of a client that waits.
+  const std::string raw = raw_get(daemon->port(), "/sessions/20261201-140000-2/samples", 65536,
+                                  [&] { started = daemon->post("/start").status; });
+  EXPECT_EQ(started, 201);
+  const ChunkedReply reply = decode_chunked(raw);
+  EXPECT_NE(reply.head.find("HTTP/1.1 200"), std::string::npos) << reply.head;
+  EXPECT_NE(reply.head.find("X-Magcal-Samples-Next: 300000"), std::string::npos) << reply.head;
+  EXPECT_TRUE(reply.complete) << "cut after " << reply.body.size() << " bytes\n"
+                              << daemon->log_text();
+  EXPECT_TRUE(reply.body == "# chip: hmc5883l\n" + text)
+      << "the file's rows, byte for byte: " << reply.body.size() << " bytes for "
+      << text.size() + 17;
+  // It did go on from the file, not from memory that happened to be there still.
+  EXPECT_NE(daemon->log_text().find("is no longer the newest; its samples from "),
+            std::string::npos)
+      << daemon->log_text();
+}
+
+// If its samples.csv does not hold the rows still to send (cut here; a full disk can keep them
+// pending), the reply is cut (no final chunk) and the log says why, never a shorter CSV.
+TEST(NewestSessionSamples, AreCutAndLoggedWhenItsFileLacksTheRestAtTheNextStart) {
+  TempDir state("magcal-newest-samples-cut");
+  write_session(state.path(), "20261201-120000-1", 10);
+  const auto file = write_session(state.path(), "20261201-140000-2", 300'000);
+  const std::string text = read_text(file);
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+  const std::string raw =
+      raw_get(daemon->port(), "/sessions/20261201-140000-2/samples", 65536, [&] {
+        std::filesystem::resize_file(file, text.size() / 2);
+        EXPECT_EQ(daemon->post("/start").status, 201);
+      });
+  const ChunkedReply reply = decode_chunked(raw);
+  EXPECT_NE(reply.head.find("HTTP/1.1 200"), std::string::npos) << reply.head;
+  EXPECT_FALSE(reply.complete) << "a reply lacking rows must not end as if whole";
+  EXPECT_TRUE(("# chip: hmc5883l\n" + text).starts_with(reply.body));
+  EXPECT_TRUE(wait_until(
+      [&] {
+        return daemon->log_text().find("GET /sessions/20261201-140000-2/samples cut short with ") !=
+               std::string::npos;
+      },
+      10s))
+      << daemon->log_text();
+  EXPECT_NE(daemon->log_text().find("is no longer the newest and "), std::string::npos)
+      << daemon->log_text();
 }
