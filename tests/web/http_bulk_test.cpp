@@ -5,6 +5,9 @@
 #include <sys/ioctl.h>
 
 #include <algorithm>
+#include <condition_variable>
+#include <mutex>
+#include <optional>
 
 #include "web_test_support.hpp"
 
@@ -167,6 +170,115 @@ TEST_F(HttpBulkTest, StopResetsAReplyNobodyReads) {
   const double stop_ms = server->stop();
   std::printf("[ measured ] stop() with an unread 32 MB /samples reply: %.1f ms\n", stop_ms);
   EXPECT_TRUE(reader.closed_by_server(5000ms));
+}
+
+// /samples as a slow link gets it: 64-byte pieces, each made once the client has the last one,
+// until `slow_for` has passed, then a tail far larger than the socket buffers, so the server
+// blocks on the client again only after the time a whole reply used to have.
+class PacedSamplesService : public RecordingService {
+ public:
+  explicit PacedSamplesService(std::chrono::milliseconds slow_for) : slow_for_(slow_for) {}
+  Reply samples(std::size_t) override {
+    Reply reply;
+    reply.content_type = "text/csv; charset=utf-8";
+    reply.stream = [this, made = std::size_t{0}, tail_sent = false,
+                    begun = std::optional<Clock::time_point>()](std::string& piece) mutable {
+      piece.clear();
+      if (!begun) begun = Clock::now();
+      if (tail_sent) return true;  // done
+      // Bounded only so that a client gone for good cannot hold the server's stop.
+      std::unique_lock lock(mutex_);
+      if (!received_.wait_for(lock, 30s, [&] { return client_bytes_ >= made; })) return false;
+      lock.unlock();
+      tail_sent = Clock::now() - *begun >= slow_for_;
+      piece.assign(tail_sent ? kTailBytes : 64, tail_sent ? 'y' : 'x');
+      made += piece.size();
+      return true;
+    };
+    return reply;
+  }
+  // The client has `bytes` of the reply (head and chunk lines included).
+  void client_has(std::size_t bytes) {
+    {
+      std::lock_guard lock(mutex_);
+      client_bytes_ = bytes;
+    }
+    received_.notify_all();
+  }
+  static constexpr std::size_t kTailBytes = 16 * 1024 * 1024;  // 4 times tcp_wmem's usual max
+
+ private:
+  std::chrono::milliseconds slow_for_;
+  std::mutex mutex_;
+  std::condition_variable received_;
+  std::size_t client_bytes_ = 0;
+};
+
+// A download is bounded by its stalls, not its total time: one that keeps going for longer than
+// 6 x write_timeout (the whole-reply bound that used to reset it) is written whole.
+TEST(HttpDownloadTime, AStreamedReplyThatKeepsGoingOutlastsTheWholeReplyBound) {
+  ServerOptions options;
+  options.write_timeout = 500ms;  // 3 s for a whole reply made at once
+  PacedSamplesService service(3500ms);
+  std::mutex mutex;
+  std::vector<std::string> lines;
+  options.log = [&](int, const std::string& line) {
+    std::lock_guard lock(mutex);
+    lines.push_back(line);
+  };
+  RunningServer server(service, options);
+  RawConnection reader(server.port(), 65536);
+  reader.send(request_text("GET", "/samples"));
+  const auto begun = Clock::now();
+  const bool ended = reader.read_until(
+      [&](const std::string& got) {
+        service.client_has(got.size());
+        return got.ends_with("\r\n0\r\n\r\n");
+      },
+      60'000ms);
+  std::printf("[ measured ] a paced /samples reply of %zu bytes took %.0f ms\n",
+              reader.buffer().size(), ms_since(begun));
+  EXPECT_TRUE(ended);
+  EXPECT_TRUE(reader.buffer().ends_with("\r\n0\r\n\r\n"))
+      << "cut after " << reader.buffer().size() << " bytes";
+  EXPECT_GT(reader.buffer().size(), PacedSamplesService::kTailBytes);
+  std::lock_guard lock(mutex);
+  for (const auto& line : lines) EXPECT_EQ(line.find("reset"), std::string::npos) << line;
+}
+
+// A client that stops reading still loses its download after one write_timeout, and the log
+// says which reply, after how much and why.
+TEST(HttpDownloadTime, AReplyNobodyReadsIsResetAfterOneWriteTimeoutAndLogged) {
+  RecordingService service;
+  ServerOptions options;
+  options.write_timeout = 300ms;
+  std::mutex mutex;
+  std::vector<std::pair<int, std::string>> lines;
+  options.log = [&](int priority, const std::string& line) {
+    std::lock_guard lock(mutex);
+    lines.emplace_back(priority, line);
+  };
+  RunningServer server(service, options);
+  service.set_samples_bytes(32 * 1024 * 1024);
+  RawConnection reader(server.port(), 4096);
+  reader.send(request_text("GET", "/samples?from=0"));
+  const auto logged = [&] {
+    std::lock_guard lock(mutex);
+    return std::any_of(lines.begin(), lines.end(), [](const auto& line) {
+      return line.first == 4 &&
+             line.second.starts_with("reply to GET /samples?from=0 reset after ") &&
+             line.second.ends_with(" bytes: the client took none of it for 300 ms");
+    });
+  };
+  EXPECT_TRUE(wait_for(logged, 30'000ms)) << "no reset logged";
+  EXPECT_TRUE(reader.closed_by_server(5000ms));
+  EXPECT_LT(reader.buffer().size(), std::size_t{32 * 1024 * 1024});
+  EXPECT_TRUE(wait_for(
+      [&] {
+        return metric_line(server.port(), "magcal_http_bulk_replies") ==
+               "magcal_http_bulk_replies 0";
+      },
+      30'000ms));
 }
 
 }  // namespace

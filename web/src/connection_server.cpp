@@ -37,21 +37,32 @@ int poll_timeout_ms(Clock::time_point until) {
 
 // Waits until `fd` takes more bytes. With a stop_fd, gives up as soon as the server stops: a
 // client that does not read must not hold stop() for a write timeout.
-bool wait_writable(int fd, std::chrono::milliseconds timeout, int stop_fd = -1) {
+// Waits until `fd` takes more; `stopped` when the server's stop_fd fires first.
+enum class Writable { ready, timeout, stopped, error };
+Writable wait_writable(int fd, std::chrono::milliseconds timeout, int stop_fd = -1) {
   pollfd p[2] = {{fd, POLLOUT, 0}, {stop_fd, POLLIN, 0}};  // poll() skips a negative fd
   for (;;) {
     const int r = ::poll(p, 2, static_cast<int>(timeout.count()));
     if (r < 0 && errno == EINTR) continue;
-    return r > 0 && (p[0].revents & POLLOUT) != 0 &&
-           (p[0].revents & (POLLERR | POLLHUP | POLLNVAL)) == 0;
+    if (r < 0 || (p[0].revents & (POLLERR | POLLHUP | POLLNVAL)) != 0) return Writable::error;
+    if ((p[0].revents & POLLOUT) != 0) return Writable::ready;
+    return r > 0 ? Writable::stopped : Writable::timeout;
   }
 }
 
 // Writes all of `data`, or gives up when one wait exceeds `timeout`, `deadline` passes or (with a
-// stop_fd) the server stops while the peer is not reading.
-bool send_all(int fd, const char* data, std::size_t size, std::chrono::milliseconds timeout,
-              Clock::time_point deadline = Clock::time_point::max(), int stop_fd = -1) {
+// stop_fd) the server stops while the peer is not reading. Adds the bytes sent to `*sent_bytes`.
+SendEnd send_all(int fd, const char* data, std::size_t size, std::chrono::milliseconds timeout,
+                 Clock::time_point deadline = Clock::time_point::max(), int stop_fd = -1,
+                 std::size_t* sent_bytes = nullptr) {
   std::size_t sent = 0;
+  struct Count {
+    std::size_t& sent;
+    std::size_t* total;
+    ~Count() {
+      if (total != nullptr) *total += sent;
+    }
+  } count{sent, sent_bytes};
   while (sent < size) {
     const ssize_t n = ::send(fd, data + sent, size - sent, MSG_NOSIGNAL);
     if (n > 0) {
@@ -60,16 +71,25 @@ bool send_all(int fd, const char* data, std::size_t size, std::chrono::milliseco
       continue;
     } else if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
       const auto now = Clock::now();
-      if (now >= deadline) return false;
+      if (now >= deadline) return SendEnd::past_deadline;
       const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - now);
-      if (!wait_writable(fd, std::min(timeout, left + std::chrono::milliseconds(1)), stop_fd)) {
-        return false;
+      const auto wait = std::min(timeout, left + std::chrono::milliseconds(1));
+      switch (wait_writable(fd, wait, stop_fd)) {
+        case Writable::ready:
+          break;
+        case Writable::timeout:
+          if (wait < timeout) return SendEnd::past_deadline;
+          return SendEnd::stalled;
+        case Writable::stopped:
+          return SendEnd::stopped;
+        case Writable::error:
+          return SendEnd::peer_gone;
       }
     } else {
-      return false;
+      return SendEnd::peer_gone;
     }
   }
-  return true;
+  return SendEnd::sent;
 }
 
 const char* reason_phrase(int status) {
@@ -163,6 +183,7 @@ void ConnectionStream::begin_request() {
   header_deadline_ = Clock::now() + limits_.header_timeout;
   reply_deadline_.reset();
   unbounded_reply_ = false;
+  reply_bytes_ = 0;
 }
 
 ConnectionStream::Wait ConnectionStream::wait_readable(Clock::time_point until) const {
@@ -195,7 +216,7 @@ bool ConnectionStream::is_readable() const {
 }
 
 bool ConnectionStream::is_writable() const {
-  return !rejected() && wait_writable(fd_, limits_.write_timeout, stop_fd_);
+  return !rejected() && wait_writable(fd_, limits_.write_timeout, stop_fd_) == Writable::ready;
 }
 
 void ConnectionStream::reject(HttpError error, std::string_view message) {
@@ -324,11 +345,31 @@ ssize_t ConnectionStream::write(const char* ptr, size_t size) {
     reply_deadline_ = Clock::now() + limits_.reply_timeout;
   }
   const auto deadline = unbounded_reply_ ? Clock::time_point::max() : *reply_deadline_;
-  if (!send_all(fd_, ptr, size, limits_.write_timeout, deadline, stop_fd_)) {
-    write_failed_ = true;
-    return -1;
+  write_end_ = send_all(fd_, ptr, size, limits_.write_timeout, deadline, stop_fd_, &reply_bytes_);
+  return write_failed() ? -1 : static_cast<ssize_t>(size);
+}
+
+std::optional<ConnectionStream::LogLine> ConnectionStream::write_failure() const {
+  if (!write_failed()) return std::nullopt;
+  const std::string_view line = std::string_view(head_).substr(0, head_.find_first_of("\r\n"));
+  // "GET /samples" of "GET /samples HTTP/1.1"; bounded, as a request line may be 8 KiB.
+  const std::string request(line.substr(0, std::min<std::size_t>(line.rfind(' '), 200)));
+  const std::string reset =
+      "reply to " + request + " reset after " + std::to_string(reply_bytes_) + " bytes: ";
+  const auto ms = [](std::chrono::milliseconds t) { return std::to_string(t.count()) + " ms"; };
+  switch (write_end_) {
+    case SendEnd::stalled:
+      return LogLine{4, reset + "the client took none of it for " + ms(limits_.write_timeout)};
+    case SendEnd::past_deadline:
+      return LogLine{4, reset + "not read whole within " + ms(limits_.reply_timeout)};
+    case SendEnd::stopped:
+      return LogLine{6, reset + "the server is stopping"};
+    case SendEnd::peer_gone:  // the client's choice (a page closed, a download cancelled)
+      return LogLine{7, reset + "the client closed the connection"};
+    case SendEnd::sent:
+      break;
   }
-  return static_cast<ssize_t>(size);
+  return std::nullopt;
 }
 
 void ConnectionStream::get_remote_ip_and_port(std::string& ip, int& port) const {
@@ -438,6 +479,8 @@ void ConnectionServer::request_stop() {
 
 void ConnectionServer::close_connection(std::unique_ptr<Connection> conn, bool linger) {
   const int fd = conn->stream.fd();
+  if (const auto failure = conn->stream.write_failure(); failure && error_log_)
+    error_log_(failure->priority, failure->text);
   if (conn->stream.write_failed()) {
     // Reset instead of a graceful close: otherwise the kernel keeps the unsent rest of the reply
     // (megabytes of send buffer) for the slow reader.
@@ -687,9 +730,9 @@ void ConnectionServer::serve_connection(std::unique_ptr<Connection> conn) {
       ok = serve_one_request(conn->stream, last, client_closes, setup);
     } catch (const std::exception& e) {
       // Outside routing (e.g. in a content provider): httplib does not catch these.
-      if (error_log_) error_log_(std::string("request failed: ") + e.what());
+      if (error_log_) error_log_(3, std::string("request failed: ") + e.what());
     } catch (...) {
-      if (error_log_) error_log_("request failed");
+      if (error_log_) error_log_(3, "request failed");
     }
     tls_connection = nullptr;
     ++conn->requests;

@@ -81,6 +81,15 @@ struct ConnectionCounters {
   std::atomic<std::int64_t> open{0};       // gauge
 };
 
+// How a write of a reply ended.
+enum class SendEnd {
+  sent,           // every byte
+  stalled,        // the client took nothing for one whole write_timeout
+  past_deadline,  // the reply was not done within reply_timeout
+  stopped,        // the server stops and the client was not reading
+  peer_gone,      // the client reset or closed the connection
+};
+
 // The httplib::Stream of one connection: buffered reads with limits, writes with a timeout.
 class ConnectionStream final : public httplib::Stream {
  public:
@@ -104,9 +113,17 @@ class ConnectionStream final : public httplib::Stream {
   std::string_view buffered() const { return {buffer_ + read_pos_, read_len_ - read_pos_}; }
   // The request line and headers of this request as read (httplib drops some header lines).
   std::string_view head() const { return head_; }
-  // The reply now being written may take longer than reply_timeout (an event stream).
+  // The reply now being written may take longer than reply_timeout (an event stream, a streamed
+  // download); each write still has write_timeout.
   void allow_unbounded_reply() { unbounded_reply_ = true; }
-  bool write_failed() const { return write_failed_; }  // timed out or reset: abort the socket
+  // Timed out or reset: abort the socket.
+  bool write_failed() const { return write_end_ != SendEnd::sent; }
+  // Why this request's reply was reset, for the log with its syslog priority; nullopt if not.
+  struct LogLine {
+    int priority;
+    std::string text;
+  };
+  std::optional<LogLine> write_failure() const;
   // True once the stream has answered (400/414/431/408) and the connection is to be closed.
   bool rejected() const { return rejected_status_ != 0; }
   int rejected_status() const { return rejected_status_; }
@@ -151,7 +168,8 @@ class ConnectionStream final : public httplib::Stream {
   int rejected_status_ = 0;  // the status the stream answered with, 0 = none
   std::optional<Clock::time_point> reply_deadline_;  // from the reply's first write
   bool unbounded_reply_ = false;
-  bool write_failed_ = false;
+  SendEnd write_end_ = SendEnd::sent;  // of this request's last write
+  std::size_t reply_bytes_ = 0;        // of this request's reply written so far
   char buffer_[4096];
   std::size_t read_pos_ = 0;
   std::size_t read_len_ = 0;
@@ -193,8 +211,9 @@ class ConnectionServer : public HttplibCore {
 
   void set_setup_request(SetupRequest fn) { setup_request_ = std::move(fn); }
   void set_direct_reply_observer(DirectReply fn) { direct_reply_ = std::move(fn); }
-  // Lines about requests that failed outside routing (ServerOptions::log).
-  void set_error_log(std::function<void(const std::string& line)> fn) {
+  // Lines about requests that failed outside routing and replies reset (ServerOptions::log),
+  // with their syslog priority.
+  void set_error_log(std::function<void(int priority, const std::string& line)> fn) {
     error_log_ = std::move(fn);
   }
 
@@ -229,7 +248,7 @@ class ConnectionServer : public HttplibCore {
   Clock::time_point accept_paused_until_{};  // out of descriptors: accept again after this
   SetupRequest setup_request_;
   DirectReply direct_reply_;
-  std::function<void(const std::string& line)> error_log_;
+  std::function<void(int priority, const std::string& line)> error_log_;
 
   std::mutex mutex_;
   std::condition_variable work_ready_;

@@ -645,7 +645,8 @@ void HttpServer::Impl::configure() {
     }
   });
   server.set_direct_reply_observer([this](int status) { count(status); });
-  server.set_error_log([this](const std::string& line) { log(3, printable(line)); });
+  server.set_error_log(
+      [this](int priority, const std::string& line) { log(priority, printable(line)); });
 }
 
 bool HttpServer::Impl::authorized(const Request& req, Response& res) const {
@@ -710,6 +711,13 @@ void HttpServer::Impl::apply(const Reply& reply, Response& res) const {
   res.status = status;
   for (const auto& [name, value] : reply.headers) res.set_header(name, value);
   if (reply.stream) {
+    // A download's time is its size over the client's link, so no whole-reply bound: it would
+    // cap the session a slow link can fetch (30 s at 4 MB/s is 120 MB of a 284 MB maximum). A
+    // client that stops reading is still reset after write_timeout, and one reading slowly
+    // holds a download slot, which /status, /health and /metrics never wait for.
+    if (auto* conn = detail::ConnectionServer::current_connection()) {
+      conn->stream.allow_unbounded_reply();
+    }
     // Chunked: the length is not known until the last piece is made.
     res.set_chunked_content_provider(reply.content_type.empty() ? "text/plain" : reply.content_type,
                                      [stream = reply.stream](std::size_t, httplib::DataSink& sink) {
