@@ -488,6 +488,13 @@ bool next_file_sample(storage::SamplesReader& file, Eigen::Vector3d& sample) {
 constexpr std::size_t kFileSliceSamples = 8192;
 bool file_rows(storage::SamplesReader& file, std::size_t& left, std::string& piece,
                const std::string& path) {
+  if (left == 0) {  // the final chunk is next: only if every row came from one version
+    if (const auto why = file.changed()) {
+      log::warning("GET " + path + " cut short at its end: " + *why);
+      return false;
+    }
+    return true;
+  }
   piece.reserve(std::min(left, kFileSliceSamples) * 24);
   Eigen::Vector3d sample;
   for (std::size_t made = 0; left > 0 && made < kFileSliceSamples; ++made, --left) {

@@ -6,6 +6,7 @@
 #include <charconv>
 #include <cmath>
 #include <cstring>
+#include <string>
 #include <string_view>
 #include <utility>
 
@@ -57,6 +58,7 @@ SamplesReader::SamplesReader(const std::filesystem::path& path) : path_(path) {
   switch (opened.status) {
     case input::OpenStatus::opened:
       fd_ = opened.fd.release();
+      opened_ = opened.info;
       block_.resize(kBlockBytes);
       return;
     case input::OpenStatus::missing:
@@ -142,6 +144,23 @@ bool SamplesReader::rewind() {
   first_line_ = true;
   complete_bytes_ = 0;
   return true;
+}
+
+std::optional<std::string> SamplesReader::changed() const {
+  if (fd_ < 0) return std::nullopt;
+  struct stat now {};
+  if (::fstat(fd_, &now) != 0) return "cannot read " + path_.string() + ": " + std::strerror(errno);
+  const auto same_time = [](const timespec& a, const timespec& b) {
+    return a.tv_sec == b.tv_sec && a.tv_nsec == b.tv_nsec;
+  };
+  if (now.st_size != opened_.st_size)
+    return path_.string() + " changed while it was sent: " + std::to_string(opened_.st_size) +
+           " bytes when opened, " + std::to_string(now.st_size) + " now";
+  if (!same_time(now.st_mtim, opened_.st_mtim) || !same_time(now.st_ctim, opened_.st_ctim))
+    return path_.string() +
+           " changed while it was sent: written to (or its mode changed) since it " +
+           "was opened, at the same length";
+  return std::nullopt;
 }
 
 }  // namespace magcal::daemon::storage

@@ -4,6 +4,8 @@
 // same open file through a second pass.
 #pragma once
 
+#include <sys/stat.h>
+
 #include <cstddef>
 #include <filesystem>
 #include <optional>
@@ -45,6 +47,10 @@ class SamplesReader {
   // Back to the first line of the same open file, for a second pass: a file renamed over the
   // path since is not read, a file cut or rewritten in place is.
   bool rewind();
+  // Why the open file is not as it was when opened (its size, mtime or ctime differ: written in
+  // place, even to the same length, or its mode changed); nullopt when it is. Checked before a
+  // reply read from it ends, so rows of two versions never pass for one file.
+  std::optional<std::string> changed() const;
 
  private:
   // Reads more of the file behind what is held; false at the end or on an error.
@@ -61,6 +67,7 @@ class SamplesReader {
   bool at_eof_ = false;
   bool first_line_ = true;
   std::size_t complete_bytes_ = 0;
+  struct stat opened_ {};  // fstat() at the open
 };
 
 }  // namespace magcal::daemon::storage

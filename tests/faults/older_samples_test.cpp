@@ -8,6 +8,7 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
@@ -273,4 +274,40 @@ TEST(NewestSessionSamples, AreCutAndLoggedWhenItsFileLacksTheRestAtTheNextStart)
       << daemon->log_text();
   EXPECT_NE(daemon->log_text().find("is no longer the newest and "), std::string::npos)
       << daemon->log_text();
+}
+
+// A file rewritten in place to the same length while it is sent: every row still parses and
+// the count holds, so only the file's times tell. The reply ends without its final chunk, logged,
+// rather than as a whole CSV of rows from two files. (Before, it ended whole, mixed.)
+TEST(OlderSessionSamples, AFileRewrittenInPlaceAtTheSameLengthEndsTheReplyCut) {
+  TempDir state("magcal-older-samples-rewritten");
+  const auto file = write_two_sessions(state.path(), 300'000);
+  const std::string text = read_text(file);
+  std::string edited = text;
+  std::replace(edited.begin(), edited.end(), '1', '2');
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+  const std::string raw =
+      raw_get(daemon->port(), "/sessions/20261201-120000-1/samples", 65536, [&] {
+        std::fstream out(file, std::ios::in | std::ios::out | std::ios::binary);  // no truncation
+        out.write(edited.data(), static_cast<std::streamsize>(edited.size()));
+      });
+  ASSERT_EQ(std::filesystem::file_size(file), text.size());
+  const ChunkedReply reply = decode_chunked(raw);
+  EXPECT_NE(reply.head.find("HTTP/1.1 200"), std::string::npos) << reply.head;
+  EXPECT_FALSE(reply.complete) << "rows of two files must not end as one whole CSV";
+  EXPECT_TRUE(wait_until(
+      [&] {
+        return daemon->log_text().find(
+                   "GET /sessions/20261201-120000-1/samples cut short at its "
+                   "end: " +
+                   file.string() + " changed while it was sent") != std::string::npos;
+      },
+      10s))
+      << daemon->log_text();
+  // The file as it is now is served whole (its rows reformatted, so compared by their count).
+  const auto again = daemon->get("/sessions/20261201-120000-1/samples");
+  EXPECT_EQ(again.status, 200);
+  EXPECT_EQ(std::count(again.body.begin(), again.body.end(), '\n'), 300'002);
+  EXPECT_NE(again.body, "# chip: hmc5883l\n" + text);
 }
