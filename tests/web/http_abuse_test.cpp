@@ -109,6 +109,10 @@ TEST_F(HttpAbuseTest, ChunkedUploadIsRefusedWithoutReadingIt) {
   EXPECT_EQ(service.calls().size(), 0U);
   std::printf("[ measured ] chunked upload: 411 after %.2f ms\n", reply_ms);
 
+  EXPECT_EQ(reply.json()["error"]["message"],
+            "a request body with Transfer-Encoding (chunked or any other) is not accepted; send "
+            "Content-Length alone");
+
   // A big chunked upload streamed at once gets the same answer.
   RawConnection streaming(server.port());
   std::string chunks;
@@ -121,6 +125,23 @@ TEST_F(HttpAbuseTest, ChunkedUploadIsRefusedWithoutReadingIt) {
   const auto refused = streaming.read_reply(5000ms);
   sender.join();
   EXPECT_EQ(refused.status, 411);
+  EXPECT_EQ(service.calls().size(), 0U);
+}
+
+// Transfer-Encoding: identity beside a Content-Length is refused too, and the answer says so
+// rather than calling the body chunked.
+TEST_F(HttpAbuseTest, AnyTransferEncodingIsRefusedByNameNotAsChunked) {
+  RunningServer server(service, {});
+  RawConnection conn(server.port());
+  conn.send(
+      "POST /start HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: identity\r\n"
+      "Content-Length: 2\r\n\r\n{}");
+  const auto reply = conn.read_reply(3000ms);
+  EXPECT_EQ(reply.status, 411) << reply.head;
+  EXPECT_EQ(reply.json()["error"]["code"], "LENGTH_REQUIRED");
+  const std::string message = reply.json()["error"]["message"];
+  EXPECT_EQ(message.find("chunked request bodies"), std::string::npos) << message;
+  EXPECT_NE(message.find("Transfer-Encoding"), std::string::npos) << message;
   EXPECT_EQ(service.calls().size(), 0U);
 }
 

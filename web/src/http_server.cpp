@@ -106,8 +106,12 @@ BodyCheck check_body(const Request& req, std::size_t max_body_bytes) {
   BodyCheck check;
   if (req.has_header("Transfer-Encoding")) {
     // Chunked bodies bypass httplib 0.11.4's size limit; a Content-Length is required instead.
+    // Any coding is refused (identity too, which RFC 9112 no longer defines): with both headers
+    // a proxy may frame the body otherwise than we do.
     return {HttpError::length_required,
-            "chunked request bodies are not accepted; send Content-Length", 0};
+            "a request body with Transfer-Encoding (chunked or any other) is not accepted; send "
+            "Content-Length alone",
+            0};
   }
   const std::string encoding = req.get_header_value("Content-Encoding");
   if (!encoding.empty() && encoding != "identity") {
