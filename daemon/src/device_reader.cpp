@@ -80,6 +80,7 @@ void DeviceReader::start() {
     connected_at_ = Clock::now();
     error_.reset();
     refused_ = {};
+    sensor_losses_ = 0;
   }
   ever_connected_ = true;
   decoder_ = protocol::make_decoder(decoder_options());
@@ -145,6 +146,7 @@ void DeviceReader::try_open() {
     if (ever_connected_) ++reconnects_;
     error_.reset();
     refused_ = {};
+    sensor_losses_ = 0;
   }
   log::info("device " + config_.display_path + (ever_connected_ ? " reconnected" : " connected"));
   ever_connected_ = true;
@@ -224,6 +226,7 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
       }
       if (!samples_.empty() && samples_.back().chip) frame_chip_ = samples_.back().chip;
       was = sensor_;
+      if (sensor == SensorState::none && sensor_ != SensorState::none) ++sensor_losses_;
       if (sensor != SensorState::unknown) sensor_ = sensor;
     }
     if (sensor == SensorState::none && was != SensorState::none)
@@ -590,6 +593,12 @@ void DeviceReader::track_gain(const std::vector<protocol::Sample>& samples) {
 std::optional<protocol::BridgeIdentity> DeviceReader::identity() const {
   std::lock_guard lock(status_mutex_);
   return identity_;
+}
+
+std::optional<UnitEpoch> DeviceReader::unit_epoch() const {
+  std::lock_guard lock(status_mutex_);
+  if (!connected_) return std::nullopt;
+  return UnitEpoch{connection_, sensor_losses_};
 }
 
 bool DeviceReader::commands_unanswered() const {

@@ -74,6 +74,15 @@ struct DeviceStatus {
   protocol::DecoderCounters counters;  // cumulative over all connections
 };
 
+// Which unit is behind the bridge, as far as magcald can tell: the connection open now and how
+// many times its sensor went away on it (heartbeats in place of readings: unplugged from a live
+// bridge). Another value means another unit may be there, so a self-test is of one epoch.
+struct UnitEpoch {
+  std::uint64_t connection = 0;
+  std::uint64_t sensor_losses = 0;
+  bool operator==(const UnitEpoch&) const = default;
+};
+
 // How a command to the bridge ended.
 struct CommandResult {
   enum class Outcome {
@@ -137,6 +146,8 @@ class DeviceReader {
   // True once identify went unanswered on this connection: a bridge without commands.
   bool commands_unanswered() const;
   std::vector<GainChange> gain_changes() const;
+  // The unit epoch now; nullopt while no connection is open.
+  std::optional<UnitEpoch> unit_epoch() const;
 
  private:
   void try_open();
@@ -233,6 +244,7 @@ class DeviceReader {
   protocol::Format detected_format_;            // this connection's (--format's before detection)
   std::optional<protocol::Chip> frame_chip_;    // chip id of this connection's last binary frame
   SensorState sensor_ = SensorState::unknown;
+  std::uint64_t sensor_losses_ = 0;  // on this connection: how often sensor_ became none
   std::optional<protocol::BridgeIdentity> identity_;
   bool commands_unanswered_ = false;
   std::vector<GainChange> gain_changes_;

@@ -79,9 +79,18 @@ void SessionStore::changed_locked(Stored& s) {
 }
 
 void SessionStore::sync() {
-  std::lock_guard writer(write_mutex_);
-  // A samples file found deleted in a pass is rewritten by the next one, at once.
-  if (sync_pass()) sync_pass();
+  {
+    std::lock_guard writer(write_mutex_);
+    // A samples file found deleted in a pass is rewritten by the next one, at once.
+    if (sync_pass()) sync_pass();
+  }
+  std::lock_guard hook(after_sync_mutex_);
+  if (after_sync_) after_sync_();
+}
+
+void SessionStore::set_after_sync(std::function<void()> hook) {
+  std::lock_guard lock(after_sync_mutex_);
+  after_sync_ = std::move(hook);
 }
 
 // What one session needs written, taken under mutex_, written outside it.
@@ -678,6 +687,11 @@ bool SessionStore::store_document(const std::string& session_id, const char* fil
     storage_failed_locked(*error);
   }
   return true;
+}
+
+bool SessionStore::document_unsaved(const std::string& session_id, const char* file) {
+  std::lock_guard lock(mutex_);
+  return unsaved_documents_.count({session_id, file}) != 0;
 }
 
 SessionState SessionStore::state_locked() const {

@@ -11,6 +11,7 @@
 //                    store_document, which so never wait for a whole pass (samples,
 //                    session.json), only for a document write in progress.
 // Order: write_mutex_, document_mutex_, mutex_; none is taken while holding a later one.
+// sync() calls its after-sync hook (set_after_sync) with none of them held.
 // Fits and sample copies run on chunk views outside both. What one session is and how its
 // limits, coverage and rate behave is Session (session.hpp, no files); where the files are and
 // how they are read back and recovered is StateDir (state_dir.hpp); the store adds the writer's
@@ -21,6 +22,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -112,6 +114,10 @@ class SessionStore {
   void flush();
   // Writes to disk what memory holds and the disk does not yet; see the locks above.
   void sync();
+  // Called at the end of every sync(), with no lock of the store held: how one who handed a
+  // document to store_document learns that it reached the disk (document_unsaved). An empty
+  // function clears it; set and cleared while sync() may run, it waits for a call under way.
+  void set_after_sync(std::function<void()> hook);
 
   // --- HTTP workers ---
   // The new session object, or nullopt when one is already collecting.
@@ -186,6 +192,8 @@ class SessionStore {
   // the session is gone.
   bool store_document(const std::string& session_id, const char* file,
                       const nlohmann::json& document);
+  // Whether sessions/<id>/<file> handed to store_document is not on disk yet.
+  bool document_unsaved(const std::string& session_id, const char* file);
 
   SessionState state();                   // idle, collecting or stopped
   nlohmann::json current_session_json();  // null when idle
@@ -247,6 +255,8 @@ class SessionStore {
   std::mutex write_mutex_;     // held by sync() while it writes; see the header comment
   std::mutex document_mutex_;  // held by write_document while it writes
   std::mutex mutex_;
+  std::mutex after_sync_mutex_;  // guards after_sync_, held while it runs
+  std::function<void()> after_sync_;
   std::vector<std::unique_ptr<Stored>> sessions_;  // oldest first
   std::uint64_t next_session_number_ = 1;
   std::uint64_t result_seq_ = 0;
