@@ -64,10 +64,17 @@ json supported_json(protocol::Chip chip) {
 DeviceRoutes::DeviceRoutes(DeviceReader& device, SessionStore& store,
                            std::filesystem::path state_dir)
     : device_(device), store_(store), state_dir_(std::move(state_dir)) {
-  // At start, so a damaged file is set aside and logged now, not at some later request.
-  std::lock_guard lock(mutex_);
-  read_file_locked(pending_, state_dir_.root() / StateDir::kPendingSelfTestFile);
-  if (const std::string latest = session_id(); !latest.empty()) session_tests_locked(latest);
+  {
+    // At start, so a damaged file is set aside and logged now, not at some later request.
+    std::lock_guard lock(mutex_);
+    if (read_pending_locked()) write_pending_locked();
+    if (const std::string latest = session_id(); !latest.empty()) session_tests_locked(latest);
+  }
+  store_.set_after_sync([this] { after_sync(); });
+}
+
+DeviceRoutes::~DeviceRoutes() {
+  store_.set_after_sync({});
 }
 
 void DeviceRoutes::read_file_locked(SelfTests& tests, const std::filesystem::path& file) {
@@ -109,41 +116,168 @@ bool DeviceRoutes::store_session_tests_locked(const std::string& session_id) {
   return store_.store_document(session_id, StateDir::kSelfTestFile, {{"self_tests", tests.list}});
 }
 
-void DeviceRoutes::write_pending_locked() {
+bool DeviceRoutes::read_pending_locked() {
+  if (pending_.file_read) return false;
+  const std::size_t before = pending_.list.size();
   read_file_locked(pending_, state_dir_.root() / StateDir::kPendingSelfTestFile);
+  // The file's entries come first: written by an earlier run of magcald.
+  return pending_.file_read && settle_loaded_pending_locked(pending_.list.size() - before);
+}
+
+void DeviceRoutes::write_pending_locked() {
+  read_pending_locked();
   if (!pending_.file_read) return;
+  trim_pending_locked();
+  // With the tests taken by a session whose selftest.json is not on disk yet.
+  json list = pending_.list;
+  for (const auto& [id, taken] : taken_unsaved_)
+    for (const json& test : taken.tests) list.push_back(test);
   if (auto error = storage::write_file_atomic({state_dir_.root(), StateDir::kPendingSelfTestFile},
-                                              json{{"self_tests", pending_.list}}.dump(2) + "\n"))
+                                              json{{"self_tests", list}}.dump(2) + "\n"))
     log::warning("storage: the pending self-tests are kept in memory only: " + *error);
+}
+
+namespace {
+
+// Why a pending self-test is not taken (its `not_taken`): the unit may not be the one tested.
+constexpr const char* kRestarted =
+    "magcald restarted after it: the unit on the bridge may be another now";
+constexpr const char* kDisconnected =
+    "the device disconnected after it: the unit on the bridge may be another now";
+constexpr const char* kSensorLost =
+    "the bridge lost its sensor after it: the unit on the bridge may be another now";
+
+bool marked(const json& test) {
+  return test.contains("not_taken");
+}
+
+}  // namespace
+
+bool DeviceRoutes::settle_loaded_pending_locked(std::size_t loaded) {
+  json kept = json::array();
+  bool changed = false;
+  std::size_t index = 0;
+  for (json& test : pending_.list) {
+    const json taken_by = test.value("session_id", json());
+    if (index++ >= loaded) {
+      kept.push_back(std::move(test));
+    } else if (taken_by.is_string() && !taken_by.get<std::string>().empty()) {
+      // Taken before the restart: on disk with its session, or only here.
+      const std::string id = taken_by.get<std::string>();
+      const SelfTests* session = store_.session_json(id) ? &session_tests_locked(id) : nullptr;
+      if (session != nullptr && session->file_read &&
+          std::find(session->list.begin(), session->list.end(), test) != session->list.end()) {
+        changed = true;
+        continue;
+      }
+      test["session_id"] = nullptr;
+      test["not_taken"] = "magcald stopped before session " + id +
+                          "'s selftest.json held it, and the unit on the bridge may be another "
+                          "now";
+      changed = true;
+      kept.push_back(std::move(test));
+    } else {
+      if (!marked(test)) {
+        test["not_taken"] = kRestarted;
+        changed = true;
+      }
+      kept.push_back(std::move(test));
+    }
+  }
+  pending_.list = std::move(kept);
+  return changed;
+}
+
+bool DeviceRoutes::expire_pending_locked() {
+  const std::optional<UnitEpoch> now_epoch = device_.unit_epoch();
+  const auto now = std::chrono::system_clock::now();
+  bool changed = false;
+  for (json& test : pending_.list) {
+    if (marked(test)) continue;
+    std::string why;
+    if (!now_epoch || !pending_epoch_ || now_epoch->connection != pending_epoch_->connection) {
+      why = kDisconnected;
+    } else if (now_epoch->sensor_losses != pending_epoch_->sensor_losses) {
+      why = kSensorLost;
+    } else {
+      // A time ahead of now (the clock was set back) cannot be told from an old one either.
+      const auto at = parse_utc_iso8601(test.value("at", std::string()));
+      if (!at || now - *at > kPendingSelfTestMaxAge || *at - now > std::chrono::minutes(1))
+        why = "run more than " + std::to_string(kPendingSelfTestMaxAge.count()) +
+              " minutes before: a session takes a self-test run at most " +
+              std::to_string(kPendingSelfTestMaxAge.count()) +
+              " minutes before its start; run it again";
+    }
+    if (why.empty()) continue;
+    log::info("self-test: the pending self-test run at " + test.value("at", std::string("?")) +
+              " is not taken: " + why);
+    test["not_taken"] = why;
+    changed = true;
+  }
+  return changed;
+}
+
+void DeviceRoutes::trim_pending_locked() {
+  if (pending_.list.size() <= kMaxPendingSelfTests) return;
+  const std::size_t dropped = pending_.list.size() - kMaxPendingSelfTests;
+  pending_.list.erase(pending_.list.begin(),
+                      pending_.list.begin() + static_cast<std::ptrdiff_t>(dropped));
+  log::info("self-test: " + std::to_string(dropped) + " older pending self-test" +
+            (dropped == 1 ? "" : "s") + " dropped: the newest " +
+            std::to_string(kMaxPendingSelfTests) + " are kept");
+}
+
+void DeviceRoutes::after_sync() {
+  std::lock_guard lock(mutex_);
+  if (taken_unsaved_.empty()) return;
+  bool saved = false;
+  for (auto it = taken_unsaved_.begin(); it != taken_unsaved_.end();) {
+    if (!it->second.handed) it->second.handed = store_session_tests_locked(it->first);
+    if (it->second.handed && !store_.document_unsaved(it->first, StateDir::kSelfTestFile)) {
+      it = taken_unsaved_.erase(it);
+      saved = true;
+    } else {
+      ++it;
+    }
+  }
+  if (saved) write_pending_locked();
 }
 
 void DeviceRoutes::session_started(const json& session) {
   if (!session.is_object() || !session.contains("id") || !session["id"].is_string()) return;
   const std::string id = session["id"].get<std::string>();
   const json bridge = session.value("bridge", json());
-  std::lock_guard lock(mutex_);
-  json rest = json::array();
-  std::size_t taken = 0;
-  SelfTests& tests = session_tests_locked(id);
-  for (json& test : pending_.list) {
-    // A test of another bridge waits for a session of that one.
-    if (test.value("bridge", json()) != bridge) {
-      rest.push_back(std::move(test));
-      continue;
+  {
+    std::lock_guard lock(mutex_);
+    const bool expired = expire_pending_locked();
+    json rest = json::array();
+    Taken taken;
+    SelfTests& tests = session_tests_locked(id);
+    for (json& test : pending_.list) {
+      // A test of another bridge waits for a session of that one.
+      if (marked(test) || test.value("bridge", json()) != bridge) {
+        rest.push_back(std::move(test));
+        continue;
+      }
+      test["session_id"] = id;
+      tests.list.push_back(test);
+      taken.tests.push_back(std::move(test));
     }
-    test["session_id"] = id;
-    tests.list.push_back(std::move(test));
-    ++taken;
+    pending_.list = std::move(rest);
+    const std::size_t count = taken.tests.size();
+    if (count > 0) {
+      log::info("self-test: session " + id + " takes " + std::to_string(count) +
+                " pending self-test" + (count == 1 ? "" : "s"));
+      // On disk with the session (its session.json first) before it leaves the pending file,
+      // so a crash between the two writes keeps it twice rather than not at all.
+      taken.handed = store_session_tests_locked(id);
+      if (!taken.handed || store_.document_unsaved(id, StateDir::kSelfTestFile))
+        taken_unsaved_[id] = std::move(taken);
+    }
+    if (count > 0 || expired) write_pending_locked();
   }
-  pending_.list = std::move(rest);
-  if (taken == 0) return;
-  log::info("self-test: session " + id + " takes " + std::to_string(taken) + " pending self-test" +
-            (taken == 1 ? "" : "s"));
-  // On disk with the session (its session.json first) before it leaves the pending file, so a
-  // crash between the two writes keeps it twice rather than not at all.
-  store_session_tests_locked(id);
+  // Its session.json, then its selftest.json; after_sync drops the tests from the pending file.
   store_.sync();
-  write_pending_locked();
 }
 
 std::optional<std::string> DeviceRoutes::commands_unavailable_reason() const {
@@ -249,6 +383,7 @@ Reply DeviceRoutes::device() {
   out["gain_changes"] = std::move(changes);
   {
     std::lock_guard lock(mutex_);
+    if (expire_pending_locked()) write_pending_locked();
     const std::string session = session_id();
     out["self_tests"] = session.empty() ? json::array() : session_tests_locked(session).list;
     out["pending_self_tests"] = pending_.list;
@@ -313,6 +448,8 @@ Reply DeviceRoutes::self_test() {
   if (const auto id = device_.identity(); id && id->chip == protocol::Chip::qmc5883l)
     return api_error(501, ApiError::not_supported,
                      "the qmc5883l has no self-test (no bias straps)");
+  // The unit answering: a test is of it only while this epoch lasts.
+  const std::optional<UnitEpoch> epoch = device_.unit_epoch();
   CommandResult result;
   if (auto error = ask(protocol::Command::self_test, {}, result)) return *error;
   const auto reading = protocol::parse_self_test(*result.ack);
@@ -347,7 +484,12 @@ Reply DeviceRoutes::self_test() {
             (session.empty() ? ", pending for the next session" : ", session " + session));
   std::lock_guard lock(mutex_);
   if (session.empty()) {
+    expire_pending_locked();  // the tests of a unit before this one
+    pending_epoch_ = epoch;
     pending_.list.push_back(out);
+    expire_pending_locked();  // this one too when the unit went away during it
+    trim_pending_locked();
+    out = pending_.list.back();
     write_pending_locked();
   } else {
     session_tests_locked(session).list.push_back(out);

@@ -4,7 +4,9 @@
 // serial read loop never waits for it. A self-test is kept with the session collecting when it
 // ran; one run while none collects is the device's pending self-test
 // (<state-dir>/pending_selftest.json) until the next session started on the same bridge takes
-// it. Both files are read back at start and only ever appended to.
+// it, if the unit is still the one tested (same connection, sensor never lost, at most
+// kPendingSelfTestMaxAge old); else it is kept marked `not_taken` with why, and never taken.
+// Both files are read back at start; a session's is only appended to.
 #pragma once
 
 #include <chrono>
@@ -12,6 +14,7 @@
 #include <functional>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -29,9 +32,22 @@ class DeviceRoutes {
   // in ~3 ms and a self-test in ~45 ms (HIL); a USB-serial adapter adds up to 16 ms each way.
   static constexpr std::chrono::milliseconds kCommandTimeout{2000};
 
+  // A session takes a pending self-test run at most this long before its start. On a bench
+  // the test is run just before POST /start (the unit clamped, the cable in); a test older
+  // than that may be of a unit swapped without a replug the bridge could see (a bridge
+  // without heartbeats), and running it again costs ~45 ms.
+  static constexpr std::chrono::minutes kPendingSelfTestMaxAge{10};
+  // The newest pending self-tests kept: a bench runs one or two (a rerun after a fail) between
+  // sessions; the rest are records of tests no session took. ~0.7 KB each, and the file is
+  // rewritten and fsynced per test.
+  static constexpr std::size_t kMaxPendingSelfTests = 10;
+
   // Reads the pending self-tests and the latest session's self-tests from `state_dir` (after
   // store.load()).
   DeviceRoutes(DeviceReader& device, SessionStore& store, std::filesystem::path state_dir);
+  ~DeviceRoutes();
+  DeviceRoutes(const DeviceRoutes&) = delete;
+  DeviceRoutes& operator=(const DeviceRoutes&) = delete;
   // For the built-in simulator: its frame rate now. identify's one rate byte cannot say a
   // `sim:rate=` the chip lacks (500 Hz), so device_json takes the rate from here and flags it.
   void set_simulator_rate(std::function<double()> rate_hz) {
@@ -73,6 +89,19 @@ class DeviceRoutes {
   SelfTests& session_tests_locked(const std::string& session_id);
   void write_pending_locked();
   bool store_session_tests_locked(const std::string& session_id);
+  // pending_ with its file's entries, read now unless read before; those are settled. True
+  // when settling changed one (the file is to be written).
+  bool read_pending_locked();
+  // The first `loaded` pending tests, read from the file: one a session took whose
+  // selftest.json holds it is dropped; every other one is marked not taken (magcald was down:
+  // another unit may be there now).
+  bool settle_loaded_pending_locked(std::size_t loaded);
+  // Marks each pending test no session may take now (not_taken: why); true if one was.
+  bool expire_pending_locked();
+  void trim_pending_locked();  // the newest kMaxPendingSelfTests
+  // After each sync: the taken tests whose session's selftest.json is on disk leave the
+  // pending file.
+  void after_sync();
 
   DeviceReader& device_;
   SessionStore& store_;
@@ -81,6 +110,16 @@ class DeviceRoutes {
   mutable std::mutex mutex_;                     // guards self_tests_ and pending_
   std::map<std::string, SelfTests> self_tests_;  // session id -> its results, as in its file
   SelfTests pending_;  // run while no session collected, each with the bridge it ran on
+  // The unit the pending tests not marked not_taken ran on (all of them: a test of another
+  // epoch marks those before it).
+  std::optional<UnitEpoch> pending_epoch_;
+  // Tests a session took that its selftest.json does not hold on disk yet: they stay in the
+  // pending file until it does, so a crash never loses them.
+  struct Taken {
+    nlohmann::json tests = nlohmann::json::array();
+    bool handed = false;  // given to store_.store_document (its file could be read)
+  };
+  std::map<std::string, Taken> taken_unsaved_;  // by session id
 };
 
 }  // namespace magcal::daemon

@@ -58,6 +58,9 @@ gtest_discover_tests(daemon_coverage_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TI
 add_executable(daemon_device_e2e_test device_e2e_test.cpp)
 target_link_libraries(daemon_device_e2e_test PRIVATE magcal_test_support magcal_test_files magcal_sim
   magcal_protocol GTest::gtest_main magcal_warnings util)
+target_compile_definitions(daemon_device_e2e_test PRIVATE
+  MAGCAL_SIM_PATH="$<TARGET_FILE:magcal-sim>")
+add_dependencies(daemon_device_e2e_test magcald magcal-sim)
 gtest_discover_tests(daemon_device_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 # web/API.md against the real daemon's /status, session object and /metrics.
 add_executable(daemon_api_doc_test api_doc_test.cpp)

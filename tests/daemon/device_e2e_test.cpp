@@ -20,6 +20,7 @@
 #include "daemon_harness.hpp"
 #include "magcal/protocol/command.hpp"
 #include "magcal/protocol/frame.h"
+#include "process_run.hpp"
 #include "text_files.hpp"
 
 namespace fs = std::filesystem;
@@ -369,21 +370,19 @@ TEST(DeviceApi, ADamagedPendingSelftestJsonIsSetAsideAndListedInStatus) {
 }
 
 // A self-test run before the first session is the device's pending self-test: shown by
-// /device, kept across a restart, and taken by the next session started on the same bridge.
+// /device, and taken by the next session started on the same bridge.
 TEST(DeviceApi, ASelfTestBeforeAnySessionIsPendingUntilTheNextSessionTakesIt) {
   auto daemon = start_daemon({"--device", "sim:rate=75"});
   const auto reply = daemon->post("/selftest");
   ASSERT_EQ(reply.status, 200) << reply.body;
   EXPECT_TRUE(reply.json()["session_id"].is_null());
+  EXPECT_FALSE(reply.json().contains("not_taken")) << reply.body;
   const fs::path pending = daemon->state_dir() / "pending_selftest.json";
   EXPECT_EQ(read_json(pending)["self_tests"], json::array({reply.json()}));
   auto device = daemon->get("/device");
   EXPECT_EQ(device.json()["pending_self_tests"], json::array({reply.json()})) << device.body;
   EXPECT_EQ(device.json()["self_tests"], json::array());
 
-  restart(*daemon);
-  device = daemon->get("/device");
-  EXPECT_EQ(device.json()["pending_self_tests"], json::array({reply.json()})) << device.body;
   const auto started = daemon->post("/start", "{}");
   ASSERT_EQ(started.status, 201) << started.body;
   const std::string id = started.json()["id"];
@@ -395,6 +394,211 @@ TEST(DeviceApi, ASelfTestBeforeAnySessionIsPendingUntilTheNextSessionTakesIt) {
   device = daemon->get("/device");
   EXPECT_EQ(device.json()["self_tests"], json::array({expected})) << device.body;
   EXPECT_EQ(device.json()["pending_self_tests"], json::array());
+}
+
+// magcald cannot know what was plugged in while it was down: a pending self-test read back at
+// start is kept, marked not taken with why, and the next session does not take it.
+TEST(DeviceApi, APendingSelfTestFromBeforeARestartIsKeptButNotTaken) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  const auto reply = daemon->post("/selftest");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+
+  restart(*daemon);
+  auto device = daemon->get("/device");
+  ASSERT_EQ(device.status, 200) << device.body;
+  const json listed = device.json()["pending_self_tests"];
+  ASSERT_EQ(listed.size(), 1u) << device.body;
+  EXPECT_EQ(listed[0]["at"], reply.json()["at"]);
+  EXPECT_EQ(listed[0]["not_taken"],
+            "magcald restarted after it: the unit on the bridge may be another now");
+  const auto started = daemon->post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  EXPECT_FALSE(fs::exists(daemon->state_dir() / "sessions" / id / "selftest.json"));
+  device = daemon->get("/device");
+  EXPECT_EQ(device.json()["self_tests"], json::array()) << device.body;
+  EXPECT_EQ(device.json()["pending_self_tests"], listed) << device.body;
+  EXPECT_EQ(read_json(daemon->state_dir() / "pending_selftest.json")["self_tests"], listed);
+}
+
+// magcal-sim --pty behind `link`, as a USB adapter behind its by-id name: the process and the
+// pty path it printed.
+struct SimOnPty {
+  pid_t pid = -1;
+  std::string slave;
+};
+
+SimOnPty start_pty_sim(const fs::path& scratch, const fs::path& link,
+                       std::vector<std::string> args) {
+  fs::create_directories(scratch);
+  std::vector<std::string> argv = {MAGCAL_SIM_PATH, "--pty", "--rate", "100"};
+  argv.insert(argv.end(), args.begin(), args.end());
+  SimOnPty sim;
+  sim.pid = spawn(argv, scratch);
+  wait_until(
+      [&] {
+        const std::string out = read_text(scratch / "stdout");
+        if (out.find('\n') == std::string::npos) return false;
+        sim.slave = out.substr(0, out.find('\n'));
+        return true;
+      },
+      20s);
+  if (sim.slave.empty()) throw std::runtime_error("magcal-sim printed no pty path");
+  fs::remove(link);
+  fs::create_symlink(sim.slave, link);
+  return sim;
+}
+
+void stop_pty_sim(const SimOnPty& sim, const fs::path& scratch) {
+  ::kill(sim.pid, SIGKILL);
+  finish(sim.pid, scratch, 30s);
+}
+
+// The review's rig: a good sensor self-tested, unplugged, and a sensor with a stuck axis
+// plugged in behind the same adapter path. The session started then is of the stuck one: it
+// must not hold the good one's pass, and /device says why the pending test was not taken.
+TEST(DeviceApi, APendingSelfTestIsNotTakenByASessionAfterAnUnplugAndReplug) {
+  TempDir dir;
+  const fs::path link = dir.path() / "bridge";
+  const SimOnPty good = start_pty_sim(dir.path() / "good", link, {});
+  auto daemon = start_daemon({"--device", link.string(), "--format", "binary"});
+  ASSERT_TRUE(wait_until([&] { return bridge_known(*daemon); }, 20s)) << daemon->log_text();
+  const auto passed = daemon->post("/selftest");
+  ASSERT_EQ(passed.status, 200) << passed.body;
+  ASSERT_EQ(passed.json()["pass"], true) << passed.body;
+
+  stop_pty_sim(good, dir.path() / "good");
+  ASSERT_TRUE(wait_until([&] { return !connected(*daemon); }, 20s)) << daemon->log_text();
+  const SimOnPty stuck = start_pty_sim(dir.path() / "stuck", link, {"--stuck", "y"});
+  ASSERT_TRUE(wait_until([&] { return bridge_known(*daemon); }, 20s)) << daemon->log_text();
+  const auto started = daemon->post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+
+  EXPECT_FALSE(fs::exists(daemon->state_dir() / "sessions" / id / "selftest.json"));
+  auto device = daemon->get("/device");
+  ASSERT_EQ(device.status, 200) << device.body;
+  EXPECT_EQ(device.json()["self_tests"], json::array()) << device.body;
+  const json pending = device.json()["pending_self_tests"];
+  ASSERT_EQ(pending.size(), 1u) << device.body;
+  EXPECT_EQ(pending[0]["at"], passed.json()["at"]);
+  EXPECT_EQ(pending[0]["not_taken"],
+            "the device disconnected after it: the unit on the bridge may be another now");
+  // The unit there now fails: its session records that, and only that.
+  const auto failed = daemon->post("/selftest");
+  ASSERT_EQ(failed.status, 200) << failed.body;
+  EXPECT_EQ(failed.json()["pass"], false) << failed.body;
+  EXPECT_EQ(failed.json()["session_id"], id);
+  const json stored =
+      read_json(daemon->state_dir() / "sessions" / id / "selftest.json")["self_tests"];
+  EXPECT_EQ(stored, json::array({failed.json()}));
+  stop_pty_sim(stuck, dir.path() / "stuck");
+}
+
+// Only the newest kMaxPendingSelfTests (10) pending self-tests are kept: the file is rewritten
+// and fsynced per test, and a session takes no more than those.
+TEST(DeviceApi, OnlyTheNewestTenPendingSelfTestsAreKept) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  std::vector<json> replies;
+  for (int i = 0; i < 13; ++i) {
+    const auto reply = daemon->post("/selftest");
+    ASSERT_EQ(reply.status, 200) << reply.body;
+    replies.push_back(reply.json());
+  }
+  const json newest = std::vector<json>(replies.end() - 10, replies.end());
+  EXPECT_EQ(read_json(daemon->state_dir() / "pending_selftest.json")["self_tests"], newest);
+  EXPECT_EQ(daemon->get("/device").json()["pending_self_tests"], newest);
+  EXPECT_NE(daemon->log_text().find("1 older pending self-test dropped: the newest 10 are kept"),
+            std::string::npos)
+      << daemon->log_text();
+  const auto started = daemon->post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  const json taken =
+      read_json(daemon->state_dir() / "sessions" / id / "selftest.json")["self_tests"];
+  ASSERT_EQ(taken.size(), 10u) << taken.dump();
+  EXPECT_EQ(taken[0]["at"], newest[0]["at"]);
+}
+
+// A session whose directory cannot be made yet (sessions/ unwritable for the daemon, which
+// runs as nobody) takes the pending self-test, but it stays in pending_selftest.json until
+// the session's selftest.json is on disk: killed meanwhile, the test is still there once.
+TEST(DeviceApi, APendingSelfTestTakenBeforeItsSessionIsOnDiskSurvivesAKill) {
+  TempDir dir;
+  fs::permissions(dir.path(), fs::perms(0755));
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  ASSERT_EQ(::chown(state.c_str(), kNobody, kNobody), 0);
+  DaemonConfig config;
+  config.args = {"--device", "sim:rate=75"};
+  config.state_dir = state;
+  config.command_prefix = kAsNobody;
+  DaemonProcess daemon(config);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+  const auto reply = daemon.post("/selftest");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  const fs::path pending = state / "pending_selftest.json";
+  ASSERT_EQ(read_json(pending)["self_tests"].size(), 1u);
+
+  fs::create_directories(state / "sessions");
+  fs::permissions(state / "sessions", fs::perms(0555));
+  const auto started = daemon.post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  EXPECT_EQ(daemon.status()["storage"]["ok"], false) << daemon.status().dump();
+  json taken = reply.json();
+  taken["session_id"] = id;
+  EXPECT_EQ(read_json(pending)["self_tests"], json::array({taken}));
+  EXPECT_EQ(daemon.get("/device").json()["self_tests"], json::array({taken}));
+
+  daemon.send_signal(SIGKILL);
+  ASSERT_TRUE(daemon.wait_exit(30s));
+  fs::permissions(state / "sessions", fs::perms(0755));
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+  const json listed = daemon.get("/device").json()["pending_self_tests"];
+  ASSERT_EQ(listed.size(), 1u) << listed.dump();
+  EXPECT_EQ(listed[0]["at"], reply.json()["at"]);
+  EXPECT_TRUE(listed[0]["session_id"].is_null()) << listed.dump();
+  EXPECT_EQ(listed[0]["not_taken"], "magcald stopped before session " + id +
+                                        "'s selftest.json held it, and the unit on the bridge "
+                                        "may be another now");
+  EXPECT_EQ(read_json(pending)["self_tests"], listed);
+}
+
+// The same, without the kill: once the disk takes the session, its selftest.json holds the
+// test and the pending file no longer does, so it is kept exactly once.
+TEST(DeviceApi, APendingSelfTestLeavesThePendingFileOnceItsSessionsFileIsOnDisk) {
+  TempDir dir;
+  fs::permissions(dir.path(), fs::perms(0755));
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  ASSERT_EQ(::chown(state.c_str(), kNobody, kNobody), 0);
+  DaemonConfig config;
+  config.args = {"--device", "sim:rate=75"};
+  config.state_dir = state;
+  config.command_prefix = kAsNobody;
+  DaemonProcess daemon(config);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+  const auto reply = daemon.post("/selftest");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  fs::create_directories(state / "sessions");
+  fs::permissions(state / "sessions", fs::perms(0555));
+  const auto started = daemon.post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  const fs::path pending = state / "pending_selftest.json";
+  EXPECT_EQ(read_json(pending)["self_tests"].size(), 1u);
+
+  fs::permissions(state / "sessions", fs::perms(0755));
+  const fs::path file = state / "sessions" / id / "selftest.json";
+  ASSERT_TRUE(wait_until([&] { return read_json(pending)["self_tests"].empty(); }, 20s))
+      << daemon.log_text();
+  json taken = reply.json();
+  taken["session_id"] = id;
+  EXPECT_EQ(read_json(file)["self_tests"], json::array({taken}));
 }
 
 // Unit A's session stopped, the operator tests unit B's sensor, then starts B's session: the
