@@ -80,24 +80,42 @@ DeviceRoutes::~DeviceRoutes() {
 void DeviceRoutes::read_file_locked(SelfTests& tests, const std::filesystem::path& file) {
   if (tests.file_read) return;
   const storage::StateFileText read = storage::read_state_file(file);
+  // In /status storage.unreadable while it cannot be read, as a file load left in place.
+  const auto noted = unreadable_.find(file);
+  if (noted != unreadable_.end() && (!read.error || *read.error != noted->second)) {
+    store_.forget_unreadable(noted->second);
+    unreadable_.erase(noted);
+  }
   if (read.error) {
     log::warning("state dir: " + *read.error + "; self-tests are kept in memory and " +
                  file.filename().string() + " is not written until it can be read");
+    store_.note_unreadable(*read.error);
+    unreadable_[file] = *read.error;
     return;
   }
   tests.file_read = true;
   if (!read.text && !read.not_a_file) return;  // absent: nothing kept yet
   std::optional<json> list = read.text ? parse_self_tests(*read.text) : std::nullopt;
-  if (!list) {
-    // StateDir::load set a file damaged by then aside (listed in /status); one damaged since
-    // is not written over either, kept for a person to look at.
+  json merged = json::array();
+  std::size_t skipped = 0;
+  for (std::size_t i = 0; list && i < list->size(); ++i) {
+    if (const auto problem = self_test_problem((*list)[i])) {
+      log::warning("state dir: " + file.string() + ": self-test " + std::to_string(i + 1) + " of " +
+                   std::to_string(list->size()) + " skipped: " + *problem);
+      ++skipped;
+      continue;
+    }
+    merged.push_back((*list)[i]);
+  }
+  const bool valid = list.has_value();
+  if (!valid || skipped > 0) {
+    // StateDir::load set a file damaged by then aside (listed in /status); one damaged since,
+    // or with an entry that is no self-test, is not written over either, kept for a person.
     const auto moved = storage::set_aside(file);
     log::warning("state dir: " + file.string() + " is damaged; set aside as " +
                  (moved ? moved->string() : std::string("(rename failed)")) +
-                 ", its self-tests are not loaded");
-    return;
+                 (valid ? ", its other self-tests are loaded" : ", its self-tests are not loaded"));
   }
-  json merged = std::move(*list);
   for (json& test : tests.list) merged.push_back(std::move(test));
   tests.list = std::move(merged);
 }

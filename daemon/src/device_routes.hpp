@@ -84,8 +84,9 @@ class DeviceRoutes {
     bool file_read = false;
   };
   // `tests` with its file's entries in front, read now unless read before (a damaged file is
-  // set aside, a file that cannot be read left alone and read again next time).
-  static void read_file_locked(SelfTests& tests, const std::filesystem::path& file);
+  // set aside, an invalid entry skipped and its file set aside; a file that cannot be read is
+  // left alone, listed in storage.unreadable and read again next time).
+  void read_file_locked(SelfTests& tests, const std::filesystem::path& file);
   SelfTests& session_tests_locked(const std::string& session_id);
   void write_pending_locked();
   bool store_session_tests_locked(const std::string& session_id);
@@ -120,6 +121,8 @@ class DeviceRoutes {
     bool handed = false;  // given to store_.store_document (its file could be read)
   };
   std::map<std::string, Taken> taken_unsaved_;  // by session id
+  // Self-test files that could not be read, with what storage.unreadable says of each.
+  std::map<std::filesystem::path, std::string> unreadable_;
 };
 
 }  // namespace magcal::daemon

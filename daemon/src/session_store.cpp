@@ -763,6 +763,17 @@ json SessionStore::storage_json() {
   return storage_json_locked();
 }
 
+void SessionStore::note_unreadable(const std::string& why) {
+  std::lock_guard lock(mutex_);
+  if (std::find(unreadable_.begin(), unreadable_.end(), why) == unreadable_.end())
+    unreadable_.push_back(why);
+}
+
+void SessionStore::forget_unreadable(const std::string& why) {
+  std::lock_guard lock(mutex_);
+  std::erase(unreadable_, why);
+}
+
 json SessionStore::storage_json_locked() const {
   json skipped = json::array();
   for (const auto& [name, reason] : skipped_)

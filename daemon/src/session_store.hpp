@@ -203,6 +203,10 @@ class SessionStore {
   std::optional<nlohmann::json> session_result(const std::string& id);  // the result JSON
   nlohmann::json latest_result_summary();  // /status latest_result, null before any fit
   nlohmann::json storage_json();           // /status storage
+  // A state file read after load that cannot be read (why, "cannot read FILE: ..."): listed
+  // in storage.unreadable with those load left in place, until forget_unreadable(why).
+  void note_unreadable(const std::string& why);
+  void forget_unreadable(const std::string& why);
   // /status's store part, {state, session, storage, latest_result}, from one look at the store
   // (one lock), so `state` and `session.state` always agree.
   nlohmann::json status_json();

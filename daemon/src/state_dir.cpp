@@ -8,6 +8,7 @@
 #include <tuple>
 
 #include "log.hpp"
+#include "utc_time.hpp"
 
 namespace magcal::daemon {
 
@@ -202,6 +203,61 @@ std::optional<json> parse_self_tests(const std::string& text) {
       !std::all_of(list->begin(), list->end(), [](const json& test) { return test.is_object(); }))
     return std::nullopt;
   return *list;
+}
+
+namespace {
+
+bool is_axes(const json& value) {
+  if (!value.is_object()) return false;
+  for (const char* axis : {"x", "y", "z"}) {
+    const auto it = value.find(axis);
+    if (it == value.end() || !it->is_number_integer()) return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+std::optional<std::string> self_test_problem(const json& test) {
+  if (!test.is_object()) return "not an object";
+  struct Field {
+    const char* name;
+    bool required;
+    bool (*valid)(const json&);
+    const char* type;
+  };
+  static constexpr Field kFields[] = {
+      {"chip", true, [](const json& v) { return v.is_string(); }, "a string"},
+      {"at", true,
+       [](const json& v) { return v.is_string() && parse_utc_iso8601(v.get<std::string>()); },
+       "a UTC time (2026-12-12T08:30:00Z)"},
+      {"session_id", true, [](const json& v) { return v.is_string() || v.is_null(); },
+       "a session id or null"},
+      {"gain_code", true, [](const json& v) { return v.is_number_unsigned(); }, "a gain code"},
+      {"positive_bias", true, is_axes, "{x, y, z} counts"},
+      {"negative_bias", true, is_axes, "{x, y, z} counts"},
+      {"pass", true, [](const json& v) { return v.is_boolean(); }, "true or false"},
+      {"reasons", true,
+       [](const json& v) {
+         return v.is_array() &&
+                std::all_of(v.begin(), v.end(), [](const json& r) { return r.is_string(); });
+       },
+       "a list of strings"},
+      {"bridge", false, [](const json& v) { return v.is_object() || v.is_null(); },
+       "an object or null"},
+      {"limits", false, [](const json& v) { return v.is_object(); }, "an object"},
+      {"round_trip_ms", false, [](const json& v) { return v.is_number(); }, "a number"},
+      {"not_taken", false, [](const json& v) { return v.is_string(); }, "a string"},
+  };
+  for (const Field& field : kFields) {
+    const auto it = test.find(field.name);
+    if (it == test.end()) {
+      if (field.required) return std::string("no '") + field.name + "'";
+      continue;
+    }
+    if (!field.valid(*it)) return std::string("'") + field.name + "' is not " + field.type;
+  }
+  return std::nullopt;
 }
 
 json sequenced_document_json(const SequencedDocument& kind, std::uint64_t result_seq,

@@ -132,4 +132,10 @@ inline constexpr SequencedDocument kVerificationDocument{StateDir::kVerification
 nlohmann::json sequenced_document_json(const SequencedDocument& kind, std::uint64_t result_seq,
                                        const std::string& made_at, const nlohmann::json& document);
 
+// What is wrong with one entry of a self-tests file (selftest.json, pending_selftest.json) as
+// DeviceRoutes writes it (web/API.md POST /selftest), nullopt when nothing is: the fields a
+// record of a test needs must be there with their types (`bridge`, `limits`, `round_trip_ms`
+// and `not_taken` may be missing: files from before them exist).
+std::optional<std::string> self_test_problem(const nlohmann::json& test);
+
 }  // namespace magcal::daemon

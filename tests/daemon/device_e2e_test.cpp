@@ -646,9 +646,22 @@ TEST(DeviceApi, ASelfTestBetweenSessionsIsTheNextSessionsNotThePreviousOnes) {
   EXPECT_EQ(read_json(daemon->state_dir() / "pending_selftest.json")["self_tests"].size(), 1u);
 }
 
+// A self-test as POST /selftest writes it, for files planted by a test.
+json planted_self_test(const std::string& at) {
+  return {{"chip", "hmc5883l"},
+          {"at", at},
+          {"session_id", nullptr},
+          {"bridge", nullptr},
+          {"gain_code", 5},
+          {"positive_bias", {{"x", 450}, {"y", 451}, {"z", 420}}},
+          {"negative_bias", {{"x", -450}, {"y", -451}, {"z", -420}}},
+          {"pass", true},
+          {"reasons", json::array()}};
+}
+
 // A pending_selftest.json magcald cannot read (root's, mode 0600, under a daemon running as
-// nobody) is not written over: new self-tests wait in memory, and once the file can be read
-// they are appended to what it holds.
+// nobody) is not written over: new self-tests wait in memory, /status lists the file in
+// storage.unreadable, and once the file can be read they are appended to what it holds.
 TEST(DeviceApi, AnUnreadablePendingSelftestJsonIsNotWrittenOverAndLosesNoEntry) {
   TempDir dir;
   fs::permissions(dir.path(), fs::perms(0755));
@@ -656,8 +669,7 @@ TEST(DeviceApi, AnUnreadablePendingSelftestJsonIsNotWrittenOverAndLosesNoEntry) 
   fs::create_directory(state);
   ASSERT_EQ(::chown(state.c_str(), kNobody, kNobody), 0);
   const fs::path pending = state / "pending_selftest.json";
-  const std::string kept =
-      R"({"self_tests": [{"chip": "hmc5883l", "at": "2026-01-02T03:04:05Z"}]})";
+  const std::string kept = json{{"self_tests", {planted_self_test("2026-01-02T03:04:05Z")}}}.dump();
   std::ofstream(pending) << kept;
   fs::permissions(pending, fs::perms(0600));
   DaemonConfig config;
@@ -667,13 +679,15 @@ TEST(DeviceApi, AnUnreadablePendingSelftestJsonIsNotWrittenOverAndLosesNoEntry) 
   DaemonProcess daemon(config);
   daemon.start();
   ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+  const std::string why = "cannot read " + pending.string() + ": Permission denied";
+  EXPECT_EQ(daemon.status()["storage"]["unreadable"], json::array({why})) << daemon.status().dump();
 
   const auto first = daemon.post("/selftest");
   ASSERT_EQ(first.status, 200) << first.body;
   EXPECT_TRUE(first.json()["session_id"].is_null());
   EXPECT_EQ(read_text(pending), kept);
-  EXPECT_NE(daemon.log_text().find("cannot read " + pending.string()), std::string::npos)
-      << daemon.log_text();
+  EXPECT_NE(daemon.log_text().find(why), std::string::npos) << daemon.log_text();
+  EXPECT_EQ(daemon.status()["storage"]["unreadable"], json::array({why}));
 
   fs::permissions(pending, fs::perms(0644));
   const auto second = daemon.post("/selftest");
@@ -684,6 +698,47 @@ TEST(DeviceApi, AnUnreadablePendingSelftestJsonIsNotWrittenOverAndLosesNoEntry) 
   EXPECT_EQ(stored[1], first.json());
   EXPECT_EQ(stored[2], second.json());
   EXPECT_EQ(daemon.get("/device").json()["pending_self_tests"], stored);
+  EXPECT_EQ(daemon.status()["storage"]["unreadable"], json::array());
+}
+
+// An entry of a self-tests file that is no self-test ({"x": 1}, a time that is none, a pass
+// that is a string) is skipped with a warning naming it, and the file is set aside as a
+// damaged one, its content kept; the entries that are self-tests load.
+TEST(DeviceApi, AnEntryOfASelftestFileThatIsNoSelfTestIsSkippedAndTheFileSetAside) {
+  TempDir dir;
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  json bad_time = planted_self_test("yesterday");
+  json bad_pass = planted_self_test("2026-01-02T03:04:06Z");
+  bad_pass["pass"] = "yes";
+  const std::string content = json{
+      {"self_tests",
+       {json{{"x", 1}}, planted_self_test("2026-01-02T03:04:05Z"), bad_time,
+        bad_pass}}}.dump();
+  const fs::path pending = state / "pending_selftest.json";
+  std::ofstream(pending) << content;
+  DaemonConfig config;
+  config.args = {"--device", "sim:rate=75"};
+  config.state_dir = state;
+  DaemonProcess daemon(config);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+
+  const json listed = daemon.get("/device").json()["pending_self_tests"];
+  ASSERT_EQ(listed.size(), 1u) << listed.dump();
+  EXPECT_EQ(listed[0]["at"], "2026-01-02T03:04:05Z");
+  const std::string log = daemon.log_text();
+  for (const char* line : {": self-test 1 of 4 skipped: no 'chip'",
+                           ": self-test 3 of 4 skipped: 'at' is not a UTC time",
+                           ": self-test 4 of 4 skipped: 'pass' is not true or false"})
+    EXPECT_NE(log.find(pending.string() + line), std::string::npos) << line << "\n" << log;
+  std::vector<fs::path> aside;
+  for (const auto& entry : fs::directory_iterator(state))
+    if (entry.path().filename().string().rfind("pending_selftest.json.corrupt-", 0) == 0)
+      aside.push_back(entry.path());
+  ASSERT_EQ(aside.size(), 1u) << log;
+  EXPECT_EQ(read_text(aside[0]), content);
+  EXPECT_EQ(read_json(pending)["self_tests"], listed);
 }
 
 // /device/config's values are the command's argument byte: a whole number in any JSON
