@@ -772,6 +772,12 @@ TEST(DeviceApi, DeviceConfigTakesWholeNumbersInAnySpellingAndSaysWhatIsWrong) {
   EXPECT_EQ(message(R"({"rate_hz": "fast"})"), R"(rate_hz must be a number, not "fast")");
   EXPECT_EQ(message(R"({"rate": 75})"), "unknown field 'rate'");
   EXPECT_EQ(message("{}"), "give rate_hz, range or both");
+  // Valid JSON whose number no double holds: said so, not called invalid JSON.
+  EXPECT_EQ(message(R"({"rate_hz": 1e400})"),
+            "request body holds the number 1e400, out of range (a double holds at most 1.8e308)");
+  EXPECT_EQ(message(R"({"rate_hz": -2E+999})"),
+            "request body holds the number -2E+999, out of range (a double holds at most 1.8e308)");
+  EXPECT_EQ(message(R"({"rate_hz": 1e4)"), "request body is not valid JSON");
 }
 
 TEST(DeviceApi, SelfTestFailsWithTheReasonOnAStuckAxis) {

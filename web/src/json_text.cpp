@@ -1,6 +1,7 @@
 #include "magcal/web/json_text.hpp"
 
 #include <set>
+#include <string>
 #include <vector>
 
 namespace magcal::web {
@@ -20,7 +21,23 @@ ParsedJson parse_json_text(std::string_view text) {
     }
     return true;
   };
-  ParsedJson out{nlohmann::json::parse(text, watch, false), {}};
+  ParsedJson out;
+  try {
+    out.value = nlohmann::json::parse(text, watch);
+  } catch (const nlohmann::json::out_of_range& error) {
+    // Valid JSON, but a number no double holds (1e400): nlohmann says "number overflow
+    // parsing '1e400'", and the number is what the client needs to see.
+    const std::string what = error.what();
+    const auto open = what.find('\'');
+    const auto close = what.rfind('\'');
+    const std::string number =
+        open != std::string::npos && close > open ? what.substr(open + 1, close - open - 1) : "";
+    out.value = nlohmann::json(nlohmann::json::value_t::discarded);
+    out.error = "holds the number " + number + ", out of range (a double holds at most 1.8e308)";
+    return out;
+  } catch (const nlohmann::json::exception&) {
+    out.value = nlohmann::json(nlohmann::json::value_t::discarded);
+  }
   if (out.value.is_discarded()) {
     out.error = "is not valid JSON";
   } else if (!repeated.empty()) {
