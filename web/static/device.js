@@ -4,7 +4,8 @@
 // fail and the reasons. The rate and range change only between sessions (the daemon answers 409
 // while one collects), so the controls are disabled then and say why. A self-test run between
 // sessions waits for the next one (/device `pending_self_tests`): the panel says so until a
-// session takes it, then names the session that keeps it.
+// session takes it, then names the session that keeps it; one the daemon will let no session
+// take (`not_taken`: the unit may have changed since) is said so, with the daemon's reason.
 import { api } from './api.js';
 import { $, clockTime, escapeHtml, keepFocus, setText } from './format.js';
 
@@ -98,7 +99,7 @@ export function onConnection(reachable) {
 function takesPending() {
   if (!view.collecting || !device || !view.session || !Array.isArray(device.pending_self_tests)) return false;
   const bridge = JSON.stringify(view.session.bridge ?? null);
-  return device.pending_self_tests.some((test) => JSON.stringify(test.bridge ?? null) === bridge);
+  return device.pending_self_tests.some((test) => !test.not_taken && JSON.stringify(test.bridge ?? null) === bridge);
 }
 
 // `clear`: a good answer ends the message shown (an earlier /device failure); a refetch for the
@@ -238,9 +239,11 @@ function testsText(tests) {
 // hands them to a session of that bridge only), else the session that keeps them.
 function renderKept() {
   const el = $('selftest-kept');
-  const pending = device && Array.isArray(device.pending_self_tests) ? device.pending_self_tests : [];
+  const listed = device && Array.isArray(device.pending_self_tests) ? device.pending_self_tests : [];
+  const pending = listed.filter((test) => !test.not_taken);
   const kept = device && Array.isArray(device.self_tests) ? device.self_tests : [];
   el.dataset.pending = String(pending.length);
+  el.dataset.notTaken = String(listed.length - pending.length);
   el.dataset.kept = String(kept.length);
   const byBridge = new Map();
   for (const test of pending) {
@@ -250,7 +253,13 @@ function renderKept() {
   const sentences = [...byBridge].map(([name, tests]) =>
     `${tests.length === 1 ? 'A self-test is' : `${tests.length} self-tests are`} waiting for the next ` +
     `session on ${name}, which will keep ${tests.length === 1 ? 'it' : 'them'} (${testsText(tests)}).`);
-  if (sentences.length === 0 && kept.length > 0) {
+  const byReason = new Map();
+  for (const test of listed.filter((t) => t.not_taken))
+    byReason.set(test.not_taken, [...(byReason.get(test.not_taken) || []), test]);
+  for (const [reason, tests] of byReason)
+    sentences.push(`${tests.length === 1 ? 'A self-test is' : `${tests.length} self-tests are`} kept by no ` +
+                   `session (${testsText(tests)}): ${reason}.`);
+  if (pending.length === 0 && kept.length > 0) {
     const session = kept[kept.length - 1].session_id;
     sentences.push(`Session ${session} keeps ${kept.length === 1 ? 'a self-test' : `${kept.length} self-tests`} ` +
                    `(${testsText(kept)}).`);
