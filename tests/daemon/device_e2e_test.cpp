@@ -20,6 +20,7 @@
 #include "daemon_harness.hpp"
 #include "magcal/protocol/command.hpp"
 #include "magcal/protocol/frame.h"
+#include "process_run.hpp"
 #include "text_files.hpp"
 
 namespace fs = std::filesystem;
@@ -369,21 +370,19 @@ TEST(DeviceApi, ADamagedPendingSelftestJsonIsSetAsideAndListedInStatus) {
 }
 
 // A self-test run before the first session is the device's pending self-test: shown by
-// /device, kept across a restart, and taken by the next session started on the same bridge.
+// /device, and taken by the next session started on the same bridge.
 TEST(DeviceApi, ASelfTestBeforeAnySessionIsPendingUntilTheNextSessionTakesIt) {
   auto daemon = start_daemon({"--device", "sim:rate=75"});
   const auto reply = daemon->post("/selftest");
   ASSERT_EQ(reply.status, 200) << reply.body;
   EXPECT_TRUE(reply.json()["session_id"].is_null());
+  EXPECT_FALSE(reply.json().contains("not_taken")) << reply.body;
   const fs::path pending = daemon->state_dir() / "pending_selftest.json";
   EXPECT_EQ(read_json(pending)["self_tests"], json::array({reply.json()}));
   auto device = daemon->get("/device");
   EXPECT_EQ(device.json()["pending_self_tests"], json::array({reply.json()})) << device.body;
   EXPECT_EQ(device.json()["self_tests"], json::array());
 
-  restart(*daemon);
-  device = daemon->get("/device");
-  EXPECT_EQ(device.json()["pending_self_tests"], json::array({reply.json()})) << device.body;
   const auto started = daemon->post("/start", "{}");
   ASSERT_EQ(started.status, 201) << started.body;
   const std::string id = started.json()["id"];
@@ -395,6 +394,211 @@ TEST(DeviceApi, ASelfTestBeforeAnySessionIsPendingUntilTheNextSessionTakesIt) {
   device = daemon->get("/device");
   EXPECT_EQ(device.json()["self_tests"], json::array({expected})) << device.body;
   EXPECT_EQ(device.json()["pending_self_tests"], json::array());
+}
+
+// magcald cannot know what was plugged in while it was down: a pending self-test read back at
+// start is kept, marked not taken with why, and the next session does not take it.
+TEST(DeviceApi, APendingSelfTestFromBeforeARestartIsKeptButNotTaken) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  const auto reply = daemon->post("/selftest");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+
+  restart(*daemon);
+  auto device = daemon->get("/device");
+  ASSERT_EQ(device.status, 200) << device.body;
+  const json listed = device.json()["pending_self_tests"];
+  ASSERT_EQ(listed.size(), 1u) << device.body;
+  EXPECT_EQ(listed[0]["at"], reply.json()["at"]);
+  EXPECT_EQ(listed[0]["not_taken"],
+            "magcald restarted after it: the unit on the bridge may be another now");
+  const auto started = daemon->post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  EXPECT_FALSE(fs::exists(daemon->state_dir() / "sessions" / id / "selftest.json"));
+  device = daemon->get("/device");
+  EXPECT_EQ(device.json()["self_tests"], json::array()) << device.body;
+  EXPECT_EQ(device.json()["pending_self_tests"], listed) << device.body;
+  EXPECT_EQ(read_json(daemon->state_dir() / "pending_selftest.json")["self_tests"], listed);
+}
+
+// magcal-sim --pty behind `link`, as a USB adapter behind its by-id name: the process and the
+// pty path it printed.
+struct SimOnPty {
+  pid_t pid = -1;
+  std::string slave;
+};
+
+SimOnPty start_pty_sim(const fs::path& scratch, const fs::path& link,
+                       std::vector<std::string> args) {
+  fs::create_directories(scratch);
+  std::vector<std::string> argv = {MAGCAL_SIM_PATH, "--pty", "--rate", "100"};
+  argv.insert(argv.end(), args.begin(), args.end());
+  SimOnPty sim;
+  sim.pid = spawn(argv, scratch);
+  wait_until(
+      [&] {
+        const std::string out = read_text(scratch / "stdout");
+        if (out.find('\n') == std::string::npos) return false;
+        sim.slave = out.substr(0, out.find('\n'));
+        return true;
+      },
+      20s);
+  if (sim.slave.empty()) throw std::runtime_error("magcal-sim printed no pty path");
+  fs::remove(link);
+  fs::create_symlink(sim.slave, link);
+  return sim;
+}
+
+void stop_pty_sim(const SimOnPty& sim, const fs::path& scratch) {
+  ::kill(sim.pid, SIGKILL);
+  finish(sim.pid, scratch, 30s);
+}
+
+// The review's rig: a good sensor self-tested, unplugged, and a sensor with a stuck axis
+// plugged in behind the same adapter path. The session started then is of the stuck one: it
+// must not hold the good one's pass, and /device says why the pending test was not taken.
+TEST(DeviceApi, APendingSelfTestIsNotTakenByASessionAfterAnUnplugAndReplug) {
+  TempDir dir;
+  const fs::path link = dir.path() / "bridge";
+  const SimOnPty good = start_pty_sim(dir.path() / "good", link, {});
+  auto daemon = start_daemon({"--device", link.string(), "--format", "binary"});
+  ASSERT_TRUE(wait_until([&] { return bridge_known(*daemon); }, 20s)) << daemon->log_text();
+  const auto passed = daemon->post("/selftest");
+  ASSERT_EQ(passed.status, 200) << passed.body;
+  ASSERT_EQ(passed.json()["pass"], true) << passed.body;
+
+  stop_pty_sim(good, dir.path() / "good");
+  ASSERT_TRUE(wait_until([&] { return !connected(*daemon); }, 20s)) << daemon->log_text();
+  const SimOnPty stuck = start_pty_sim(dir.path() / "stuck", link, {"--stuck", "y"});
+  ASSERT_TRUE(wait_until([&] { return bridge_known(*daemon); }, 20s)) << daemon->log_text();
+  const auto started = daemon->post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+
+  EXPECT_FALSE(fs::exists(daemon->state_dir() / "sessions" / id / "selftest.json"));
+  auto device = daemon->get("/device");
+  ASSERT_EQ(device.status, 200) << device.body;
+  EXPECT_EQ(device.json()["self_tests"], json::array()) << device.body;
+  const json pending = device.json()["pending_self_tests"];
+  ASSERT_EQ(pending.size(), 1u) << device.body;
+  EXPECT_EQ(pending[0]["at"], passed.json()["at"]);
+  EXPECT_EQ(pending[0]["not_taken"],
+            "the device disconnected after it: the unit on the bridge may be another now");
+  // The unit there now fails: its session records that, and only that.
+  const auto failed = daemon->post("/selftest");
+  ASSERT_EQ(failed.status, 200) << failed.body;
+  EXPECT_EQ(failed.json()["pass"], false) << failed.body;
+  EXPECT_EQ(failed.json()["session_id"], id);
+  const json stored =
+      read_json(daemon->state_dir() / "sessions" / id / "selftest.json")["self_tests"];
+  EXPECT_EQ(stored, json::array({failed.json()}));
+  stop_pty_sim(stuck, dir.path() / "stuck");
+}
+
+// Only the newest kMaxPendingSelfTests (10) pending self-tests are kept: the file is rewritten
+// and fsynced per test, and a session takes no more than those.
+TEST(DeviceApi, OnlyTheNewestTenPendingSelfTestsAreKept) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  std::vector<json> replies;
+  for (int i = 0; i < 13; ++i) {
+    const auto reply = daemon->post("/selftest");
+    ASSERT_EQ(reply.status, 200) << reply.body;
+    replies.push_back(reply.json());
+  }
+  const json newest = std::vector<json>(replies.end() - 10, replies.end());
+  EXPECT_EQ(read_json(daemon->state_dir() / "pending_selftest.json")["self_tests"], newest);
+  EXPECT_EQ(daemon->get("/device").json()["pending_self_tests"], newest);
+  EXPECT_NE(daemon->log_text().find("1 older pending self-test dropped: the newest 10 are kept"),
+            std::string::npos)
+      << daemon->log_text();
+  const auto started = daemon->post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  const json taken =
+      read_json(daemon->state_dir() / "sessions" / id / "selftest.json")["self_tests"];
+  ASSERT_EQ(taken.size(), 10u) << taken.dump();
+  EXPECT_EQ(taken[0]["at"], newest[0]["at"]);
+}
+
+// A session whose directory cannot be made yet (sessions/ unwritable for the daemon, which
+// runs as nobody) takes the pending self-test, but it stays in pending_selftest.json until
+// the session's selftest.json is on disk: killed meanwhile, the test is still there once.
+TEST(DeviceApi, APendingSelfTestTakenBeforeItsSessionIsOnDiskSurvivesAKill) {
+  TempDir dir;
+  fs::permissions(dir.path(), fs::perms(0755));
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  ASSERT_EQ(::chown(state.c_str(), kNobody, kNobody), 0);
+  DaemonConfig config;
+  config.args = {"--device", "sim:rate=75"};
+  config.state_dir = state;
+  config.command_prefix = kAsNobody;
+  DaemonProcess daemon(config);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+  const auto reply = daemon.post("/selftest");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  const fs::path pending = state / "pending_selftest.json";
+  ASSERT_EQ(read_json(pending)["self_tests"].size(), 1u);
+
+  fs::create_directories(state / "sessions");
+  fs::permissions(state / "sessions", fs::perms(0555));
+  const auto started = daemon.post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  EXPECT_EQ(daemon.status()["storage"]["ok"], false) << daemon.status().dump();
+  json taken = reply.json();
+  taken["session_id"] = id;
+  EXPECT_EQ(read_json(pending)["self_tests"], json::array({taken}));
+  EXPECT_EQ(daemon.get("/device").json()["self_tests"], json::array({taken}));
+
+  daemon.send_signal(SIGKILL);
+  ASSERT_TRUE(daemon.wait_exit(30s));
+  fs::permissions(state / "sessions", fs::perms(0755));
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+  const json listed = daemon.get("/device").json()["pending_self_tests"];
+  ASSERT_EQ(listed.size(), 1u) << listed.dump();
+  EXPECT_EQ(listed[0]["at"], reply.json()["at"]);
+  EXPECT_TRUE(listed[0]["session_id"].is_null()) << listed.dump();
+  EXPECT_EQ(listed[0]["not_taken"], "magcald stopped before session " + id +
+                                        "'s selftest.json held it, and the unit on the bridge "
+                                        "may be another now");
+  EXPECT_EQ(read_json(pending)["self_tests"], listed);
+}
+
+// The same, without the kill: once the disk takes the session, its selftest.json holds the
+// test and the pending file no longer does, so it is kept exactly once.
+TEST(DeviceApi, APendingSelfTestLeavesThePendingFileOnceItsSessionsFileIsOnDisk) {
+  TempDir dir;
+  fs::permissions(dir.path(), fs::perms(0755));
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  ASSERT_EQ(::chown(state.c_str(), kNobody, kNobody), 0);
+  DaemonConfig config;
+  config.args = {"--device", "sim:rate=75"};
+  config.state_dir = state;
+  config.command_prefix = kAsNobody;
+  DaemonProcess daemon(config);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+  const auto reply = daemon.post("/selftest");
+  ASSERT_EQ(reply.status, 200) << reply.body;
+  fs::create_directories(state / "sessions");
+  fs::permissions(state / "sessions", fs::perms(0555));
+  const auto started = daemon.post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  const fs::path pending = state / "pending_selftest.json";
+  EXPECT_EQ(read_json(pending)["self_tests"].size(), 1u);
+
+  fs::permissions(state / "sessions", fs::perms(0755));
+  const fs::path file = state / "sessions" / id / "selftest.json";
+  ASSERT_TRUE(wait_until([&] { return read_json(pending)["self_tests"].empty(); }, 20s))
+      << daemon.log_text();
+  json taken = reply.json();
+  taken["session_id"] = id;
+  EXPECT_EQ(read_json(file)["self_tests"], json::array({taken}));
 }
 
 // Unit A's session stopped, the operator tests unit B's sensor, then starts B's session: the
@@ -442,9 +646,22 @@ TEST(DeviceApi, ASelfTestBetweenSessionsIsTheNextSessionsNotThePreviousOnes) {
   EXPECT_EQ(read_json(daemon->state_dir() / "pending_selftest.json")["self_tests"].size(), 1u);
 }
 
+// A self-test as POST /selftest writes it, for files planted by a test.
+json planted_self_test(const std::string& at) {
+  return {{"chip", "hmc5883l"},
+          {"at", at},
+          {"session_id", nullptr},
+          {"bridge", nullptr},
+          {"gain_code", 5},
+          {"positive_bias", {{"x", 450}, {"y", 451}, {"z", 420}}},
+          {"negative_bias", {{"x", -450}, {"y", -451}, {"z", -420}}},
+          {"pass", true},
+          {"reasons", json::array()}};
+}
+
 // A pending_selftest.json magcald cannot read (root's, mode 0600, under a daemon running as
-// nobody) is not written over: new self-tests wait in memory, and once the file can be read
-// they are appended to what it holds.
+// nobody) is not written over: new self-tests wait in memory, /status lists the file in
+// storage.unreadable, and once the file can be read they are appended to what it holds.
 TEST(DeviceApi, AnUnreadablePendingSelftestJsonIsNotWrittenOverAndLosesNoEntry) {
   TempDir dir;
   fs::permissions(dir.path(), fs::perms(0755));
@@ -452,8 +669,7 @@ TEST(DeviceApi, AnUnreadablePendingSelftestJsonIsNotWrittenOverAndLosesNoEntry) 
   fs::create_directory(state);
   ASSERT_EQ(::chown(state.c_str(), kNobody, kNobody), 0);
   const fs::path pending = state / "pending_selftest.json";
-  const std::string kept =
-      R"({"self_tests": [{"chip": "hmc5883l", "at": "2026-01-02T03:04:05Z"}]})";
+  const std::string kept = json{{"self_tests", {planted_self_test("2026-01-02T03:04:05Z")}}}.dump();
   std::ofstream(pending) << kept;
   fs::permissions(pending, fs::perms(0600));
   DaemonConfig config;
@@ -463,13 +679,15 @@ TEST(DeviceApi, AnUnreadablePendingSelftestJsonIsNotWrittenOverAndLosesNoEntry) 
   DaemonProcess daemon(config);
   daemon.start();
   ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+  const std::string why = "cannot read " + pending.string() + ": Permission denied";
+  EXPECT_EQ(daemon.status()["storage"]["unreadable"], json::array({why})) << daemon.status().dump();
 
   const auto first = daemon.post("/selftest");
   ASSERT_EQ(first.status, 200) << first.body;
   EXPECT_TRUE(first.json()["session_id"].is_null());
   EXPECT_EQ(read_text(pending), kept);
-  EXPECT_NE(daemon.log_text().find("cannot read " + pending.string()), std::string::npos)
-      << daemon.log_text();
+  EXPECT_NE(daemon.log_text().find(why), std::string::npos) << daemon.log_text();
+  EXPECT_EQ(daemon.status()["storage"]["unreadable"], json::array({why}));
 
   fs::permissions(pending, fs::perms(0644));
   const auto second = daemon.post("/selftest");
@@ -480,6 +698,47 @@ TEST(DeviceApi, AnUnreadablePendingSelftestJsonIsNotWrittenOverAndLosesNoEntry) 
   EXPECT_EQ(stored[1], first.json());
   EXPECT_EQ(stored[2], second.json());
   EXPECT_EQ(daemon.get("/device").json()["pending_self_tests"], stored);
+  EXPECT_EQ(daemon.status()["storage"]["unreadable"], json::array());
+}
+
+// An entry of a self-tests file that is no self-test ({"x": 1}, a time that is none, a pass
+// that is a string) is skipped with a warning naming it, and the file is set aside as a
+// damaged one, its content kept; the entries that are self-tests load.
+TEST(DeviceApi, AnEntryOfASelftestFileThatIsNoSelfTestIsSkippedAndTheFileSetAside) {
+  TempDir dir;
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  json bad_time = planted_self_test("yesterday");
+  json bad_pass = planted_self_test("2026-01-02T03:04:06Z");
+  bad_pass["pass"] = "yes";
+  const std::string content = json{
+      {"self_tests",
+       {json{{"x", 1}}, planted_self_test("2026-01-02T03:04:05Z"), bad_time,
+        bad_pass}}}.dump();
+  const fs::path pending = state / "pending_selftest.json";
+  std::ofstream(pending) << content;
+  DaemonConfig config;
+  config.args = {"--device", "sim:rate=75"};
+  config.state_dir = state;
+  DaemonProcess daemon(config);
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+
+  const json listed = daemon.get("/device").json()["pending_self_tests"];
+  ASSERT_EQ(listed.size(), 1u) << listed.dump();
+  EXPECT_EQ(listed[0]["at"], "2026-01-02T03:04:05Z");
+  const std::string log = daemon.log_text();
+  for (const char* line : {": self-test 1 of 4 skipped: no 'chip'",
+                           ": self-test 3 of 4 skipped: 'at' is not a UTC time",
+                           ": self-test 4 of 4 skipped: 'pass' is not true or false"})
+    EXPECT_NE(log.find(pending.string() + line), std::string::npos) << line << "\n" << log;
+  std::vector<fs::path> aside;
+  for (const auto& entry : fs::directory_iterator(state))
+    if (entry.path().filename().string().rfind("pending_selftest.json.corrupt-", 0) == 0)
+      aside.push_back(entry.path());
+  ASSERT_EQ(aside.size(), 1u) << log;
+  EXPECT_EQ(read_text(aside[0]), content);
+  EXPECT_EQ(read_json(pending)["self_tests"], listed);
 }
 
 // /device/config's values are the command's argument byte: a whole number in any JSON
@@ -513,6 +772,12 @@ TEST(DeviceApi, DeviceConfigTakesWholeNumbersInAnySpellingAndSaysWhatIsWrong) {
   EXPECT_EQ(message(R"({"rate_hz": "fast"})"), R"(rate_hz must be a number, not "fast")");
   EXPECT_EQ(message(R"({"rate": 75})"), "unknown field 'rate'");
   EXPECT_EQ(message("{}"), "give rate_hz, range or both");
+  // Valid JSON whose number no double holds: said so, not called invalid JSON.
+  EXPECT_EQ(message(R"({"rate_hz": 1e400})"),
+            "request body holds the number 1e400, out of range (a double holds at most 1.8e308)");
+  EXPECT_EQ(message(R"({"rate_hz": -2E+999})"),
+            "request body holds the number -2E+999, out of range (a double holds at most 1.8e308)");
+  EXPECT_EQ(message(R"({"rate_hz": 1e4)"), "request body is not valid JSON");
 }
 
 TEST(DeviceApi, SelfTestFailsWithTheReasonOnAStuckAxis) {
