@@ -13,6 +13,7 @@ add_library(magcald_core STATIC
   src/sample_chunks.cpp
   src/session.cpp
   src/session_store.cpp
+  src/session_files.cpp
   src/state_dir.cpp
   src/state_dir_guard.cpp
   src/device_reader.cpp

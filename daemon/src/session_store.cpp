@@ -26,7 +26,7 @@ ChipSource chip_source_of(const Session& s) {
 
 }  // namespace
 
-struct SessionStore::Stored : Session {
+struct SessionStore::Stored : Session, SessionFiles {
   Stored() = default;
   explicit Stored(Session&& loaded) : Session(std::move(loaded)) {}
   // Under mutex_:
@@ -38,12 +38,8 @@ struct SessionStore::Stored : Session {
   // take a result.json or verification.json, which a crash would otherwise leave in a
   // directory without a session.json.
   bool session_on_disk = false;
-  // Under write_mutex_ (the writer's side):
-  bool files_ready = false;  // directory, session.json and samples.csv exist
-  std::string log_units;     // the unit samples.csv's header names
-  storage::SampleLog log;    // its fd only; the bytes are `pending`
-  bool log_broken = false;   // gave up writing samples.csv (disk broken too long)
-  bool log_deleted = false;  // samples.csv was found deleted while open: rewrite it from memory
+  // Under write_mutex_, the writer's side (SessionFiles): samples.csv's fd, whose bytes are
+  // `pending`.
 };
 
 SessionStore::SessionStore(fs::path state_dir, std::uint64_t default_max_samples)
@@ -93,43 +89,44 @@ void SessionStore::set_after_sync(std::function<void()> hook) {
   after_sync_ = std::move(hook);
 }
 
-// What one session needs written, taken under mutex_, written outside it.
-struct SessionStore::SyncJob {
-  Stored* session = nullptr;
-  std::optional<std::string> session_file;    // session.json content
-  std::uint64_t version = 0;                  // ... of this version
-  bool open_files = false;                    // create the dir and open samples.csv first
-  std::string samples_header;                 // ... whose header names the session's unit
-  std::string units;                          // ... that unit
-  std::optional<SampleChunks::View> rewrite;  // samples.csv was deleted: write these anew
-  bool relabel = false;     // ... or its header names a unit the session no longer has
-  std::string bytes;        // sample lines to append
-  std::size_t written = 0;  // ... of which reached the file
-  bool close = false;       // close samples.csv once all is written
-  bool session_saved = false;
-};
-
 bool SessionStore::sync_pass() {
+  std::vector<Stored*> sessions;  // of each job
   std::vector<SyncJob> jobs;
   std::vector<DocumentKey> documents;  // results, verifications, self-tests not on disk yet
   {
     std::lock_guard lock(mutex_);
-    for (auto& owned : sessions_)
-      if (auto job = take_sync_job_locked(*owned)) jobs.push_back(std::move(*job));
+    for (auto& owned : sessions_) {
+      if (auto job = take_sync_job_locked(*owned)) {
+        sessions.push_back(owned.get());
+        jobs.push_back(std::move(*job));
+      }
+    }
     for (const auto& [key, content] : unsaved_documents_) documents.push_back(key);
   }
   if (jobs.empty() && documents.empty()) return false;
 
+  std::vector<SyncOutcome> outcomes;
   std::vector<std::string> errors;
   std::vector<std::string> rewritten;  // what the rewrites did, for /status and the log
   bool deleted_found = false;
-  for (SyncJob& job : jobs) deleted_found |= write_session_files(job, errors, rewritten);
+  for (std::size_t i = 0; i < jobs.size(); ++i) {
+    Stored& s = *sessions[i];
+    outcomes.push_back(write_session_files(state_dir_, jobs[i], [&] {
+      std::lock_guard lock(mutex_);  // now, so this pass's documents may follow it
+      s.session_on_disk = true;
+    }));
+    SyncOutcome& outcome = outcomes.back();
+    deleted_found |= outcome.deleted_found;
+    errors.insert(errors.end(), outcome.errors.begin(), outcome.errors.end());
+    for (auto& message : outcome.rewritten) rewritten.push_back(std::move(message));
+  }
   // After session.json, which says the session has a result.
   for (const auto& [session_id, file] : documents)
     if (auto error = write_document(session_id, file)) errors.push_back(*error);
 
   std::lock_guard lock(mutex_);
-  for (SyncJob& job : jobs) record_sync_job_locked(job);
+  for (std::size_t i = 0; i < jobs.size(); ++i)
+    record_sync_job_locked(*sessions[i], jobs[i], outcomes[i]);
   for (const auto& error : errors) storage_failed_locked(error);
   for (auto& message : rewritten) {
     log::warning("storage: " + message);
@@ -139,9 +136,10 @@ bool SessionStore::sync_pass() {
   return deleted_found;
 }
 
-std::optional<SessionStore::SyncJob> SessionStore::take_sync_job_locked(Stored& s) {
+std::optional<SyncJob> SessionStore::take_sync_job_locked(Stored& s) {
   SyncJob job;
-  job.session = &s;
+  job.session_id = s.id;
+  job.files = &s;
   job.samples_header = storage::samples_header(s.units);
   job.units = s.units;
   job.open_files =
@@ -179,88 +177,11 @@ std::optional<SessionStore::SyncJob> SessionStore::take_sync_job_locked(Stored& 
   return std::nullopt;
 }
 
-bool SessionStore::write_session_files(SyncJob& job, std::vector<std::string>& errors,
-                                       std::vector<std::string>& rewritten) {
-  Stored& s = *job.session;
-  bool directory_ok = true;
-  if (job.session_file || job.rewrite) {
-    if (auto error = storage::make_directory(state_dir_.session_directory(s.id))) {
-      errors.push_back(*error);
-      directory_ok = false;
-    }
-  }
-  if (directory_ok && job.session_file) {
-    if (auto error = storage::write_file_atomic(
-            state_dir_.session_file(s.id, StateDir::kSessionFile), *job.session_file)) {
-      errors.push_back(*error);
-    } else {
-      job.session_saved = true;
-      std::lock_guard lock(mutex_);  // now, so this pass's documents may follow it
-      s.session_on_disk = true;
-    }
-  }
-  if (job.open_files && job.session_saved) {
-    if (auto error =
-            s.log.open(state_dir_.session_file(s.id, StateDir::kSamplesFile), job.samples_header))
-      errors.push_back(*error);
-    else {
-      s.files_ready = true;
-      s.log_units = job.units;
-    }
-  }
-  if (job.rewrite && job.session_saved) rewrite_samples(job, errors, rewritten);
-  if (s.files_ready && !job.bytes.empty()) {
-    if (auto error = s.log.write_synced(job.bytes, job.written)) errors.push_back(*error);
-  }
-  // Checked after each write: a deleted file takes writes without an error, and loses them.
-  bool deleted_found = false;
-  if (s.files_ready && s.log.is_open() && s.log.unlinked()) {
-    errors.push_back(state_dir_.session_file(s.id, StateDir::kSamplesFile).full().string() +
-                     " of session " + s.id +
-                     " was deleted while open; rewriting it from the samples in memory");
-    s.log.close();
-    s.files_ready = false;
-    s.log_deleted = true;
-    job.written = job.bytes.size();  // the rewrite writes every sample held
-    deleted_found = true;
-  }
-  if (job.close && job.written == job.bytes.size()) s.log.close();
-  return deleted_found;
-}
-
-void SessionStore::rewrite_samples(SyncJob& job, std::vector<std::string>& errors,
-                                   std::vector<std::string>& rewritten) {
-  Stored& s = *job.session;
-  const SampleChunks::View& view = *job.rewrite;
-  std::size_t next = view.from();
-  const auto next_block = [&](std::string& block) {
-    for (const std::size_t end = std::min(next + 4096, view.to()); next < end; ++next)
-      storage::append_sample_line(block, view[next]);
-    return next < view.to();
-  };
-  const storage::StatePath file = state_dir_.session_file(s.id, StateDir::kSamplesFile);
-  if (auto error = s.log.replace(file, job.samples_header, next_block)) {
-    errors.push_back(*error);
-    return;
-  }
-  s.files_ready = true;
-  s.log_units = job.units;
-  if (job.relabel) {  // no damage: not a rewrite /status reports
-    log::info("storage: " + file.full().string() + " of session " + s.id + " now headed in " +
-              job.units + ", the unit of its first samples");
-    return;
-  }
-  s.log_deleted = false;
-  rewritten.push_back(file.full().string() + " of session " + s.id +
-                      " was deleted under magcald; rewritten with its " +
-                      std::to_string(view.size()) + " samples from memory");
-}
-
-void SessionStore::record_sync_job_locked(SyncJob& job) {
-  Stored& s = *job.session;
-  if (job.session_saved) s.saved_version = std::max(s.saved_version, job.version);
+void SessionStore::record_sync_job_locked(Stored& s, const SyncJob& job,
+                                          const SyncOutcome& outcome) {
+  if (outcome.session_saved) s.saved_version = std::max(s.saved_version, job.version);
   // Unwritten bytes go back in front of what arrived meanwhile: the file never gets a hole.
-  if (job.written < job.bytes.size()) s.pending.insert(0, job.bytes, job.written);
+  if (outcome.written < job.bytes.size()) s.pending.insert(0, job.bytes, outcome.written);
   if (s.pending.size() > kMaxPendingBytes) {
     s.pending.clear();
     s.pending.shrink_to_fit();

@@ -14,8 +14,9 @@
 // sync() calls its after-sync hook (set_after_sync) with none of them held.
 // Fits and sample copies run on chunk views outside both. What one session is and how its
 // limits, coverage and rate behave is Session (session.hpp, no files); where the files are and
-// how they are read back and recovered is StateDir (state_dir.hpp); the store adds the writer's
-// bookkeeping to them.
+// how they are read back and recovered is StateDir (state_dir.hpp); writing one session's files
+// from a job is write_session_files (session_files.hpp); the store adds the writer's bookkeeping
+// to them: which jobs to take, and what their outcomes leave pending.
 #pragma once
 
 #include <chrono>
@@ -39,6 +40,7 @@
 #include "sample_chunks.hpp"
 #include "samples_reader.hpp"
 #include "session.hpp"
+#include "session_files.hpp"
 #include "state_dir.hpp"
 #include "storage.hpp"
 
@@ -214,22 +216,15 @@ class SessionStore {
 
  private:
   struct Stored;
-  struct SyncJob;
   // One write of what is pending (under write_mutex_): take each session's job under mutex_,
   // write its files, then the unsaved documents, and record the outcome under mutex_; true
   // when it found a samples file deleted, which the next pass rewrites.
   bool sync_pass();
   // What `session` needs written (its pending bytes move into the job); nullopt for nothing.
   std::optional<SyncJob> take_sync_job_locked(Stored& session);
-  // Its directory, session.json, samples.csv (opened, rewritten or appended to); true when
-  // samples.csv turned out deleted while open.
-  bool write_session_files(SyncJob& job, std::vector<std::string>& errors,
-                           std::vector<std::string>& rewritten);
-  // samples.csv anew from memory: it was deleted, or its header names another unit.
-  void rewrite_samples(SyncJob& job, std::vector<std::string>& errors,
-                       std::vector<std::string>& rewritten);
-  // What reached the disk: session.json's version, unwritten bytes back in front.
-  void record_sync_job_locked(SyncJob& job);
+  // What reached the disk (write_session_files' outcome of `job`): session.json's version,
+  // unwritten bytes back in front.
+  void record_sync_job_locked(Stored& session, const SyncJob& job, const SyncOutcome& outcome);
   // A document of a session (result, verification, self-tests): its id and the file's name.
   using DocumentKey = std::pair<std::string, std::string>;
   // Writes the unsaved document `file` of `session_id` (latest_result.json too for the newest

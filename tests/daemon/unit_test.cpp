@@ -37,6 +37,7 @@
 #include "sample_chunks.hpp"
 #include "samples_reader.hpp"
 #include "session.hpp"
+#include "session_files.hpp"
 #include "session_store.hpp"
 #include "state_dir.hpp"
 #include "storage.hpp"
@@ -1337,4 +1338,47 @@ TEST(Session, FromJsonReadsTheOlderFormatsTheLoaderAccepts) {
     EXPECT_FALSE(none.session) << text;
     EXPECT_FALSE(none.error.empty()) << text;
   }
+}
+
+// One session's files written from a job alone, no store: session.json first (the callback then,
+// once), samples.csv opened and appended to; a samples.csv deleted while open is found after the
+// write, and the job's bytes count as written (the next job rewrites the file from memory).
+TEST(SessionFiles, AJobWritesSessionJsonThenSamplesAndFindsADeletedSamplesFile) {
+  const TempDir dir("magcald-unit");
+  const StateDir state_dir(dir.path());
+  ASSERT_FALSE(storage::make_directory({dir.path(), "sessions"}));
+  SessionFiles files;
+  SyncJob job;
+  job.session_id = "20260101-100000-1";
+  job.files = &files;
+  job.session_file = "{\"id\": \"20260101-100000-1\"}\n";
+  job.open_files = true;
+  job.samples_header = storage::samples_header("uT");
+  job.units = "uT";
+  storage::append_sample_line(job.bytes, Eigen::Vector3d(1, 2, 3));
+  int saved = 0;
+  const SyncOutcome first = write_session_files(state_dir, job, [&] { ++saved; });
+  EXPECT_TRUE(first.errors.empty()) << first.errors.front();
+  EXPECT_TRUE(first.session_saved);
+  EXPECT_EQ(saved, 1);
+  EXPECT_EQ(first.written, job.bytes.size());
+  EXPECT_FALSE(first.deleted_found);
+  EXPECT_TRUE(files.files_ready);
+  const fs::path session = dir.path() / "sessions" / job.session_id;
+  EXPECT_EQ(read_text(session / "session.json"), *job.session_file);
+  EXPECT_EQ(read_text(session / "samples.csv"), job.samples_header + job.bytes);
+
+  fs::remove(session / "samples.csv");
+  SyncJob append;
+  append.session_id = job.session_id;
+  append.files = &files;
+  storage::append_sample_line(append.bytes, Eigen::Vector3d(4, 5, 6));
+  const SyncOutcome second = write_session_files(state_dir, append, [&] { ++saved; });
+  EXPECT_EQ(saved, 1) << "no session.json in this job";
+  EXPECT_TRUE(second.deleted_found);
+  EXPECT_EQ(second.written, append.bytes.size());
+  ASSERT_EQ(second.errors.size(), 1u);
+  EXPECT_NE(second.errors[0].find("was deleted while open"), std::string::npos);
+  EXPECT_TRUE(files.log_deleted);
+  EXPECT_FALSE(files.files_ready);
 }

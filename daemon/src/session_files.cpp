@@ -1,0 +1,91 @@
+#include "session_files.hpp"
+
+#include <algorithm>
+
+#include "log.hpp"
+
+namespace magcal::daemon {
+
+namespace {
+
+// samples.csv anew from memory: it was deleted, or its header names another unit.
+void rewrite_samples(const StateDir& state_dir, const SyncJob& job, SyncOutcome& outcome) {
+  SessionFiles& f = *job.files;
+  const SampleChunks::View& view = *job.rewrite;
+  std::size_t next = view.from();
+  const auto next_block = [&](std::string& block) {
+    for (const std::size_t end = std::min(next + 4096, view.to()); next < end; ++next)
+      storage::append_sample_line(block, view[next]);
+    return next < view.to();
+  };
+  const storage::StatePath file = state_dir.session_file(job.session_id, StateDir::kSamplesFile);
+  if (auto error = f.log.replace(file, job.samples_header, next_block)) {
+    outcome.errors.push_back(*error);
+    return;
+  }
+  f.files_ready = true;
+  f.log_units = job.units;
+  if (job.relabel) {  // no damage: not a rewrite /status reports
+    log::info("storage: " + file.full().string() + " of session " + job.session_id +
+              " now headed in " + job.units + ", the unit of its first samples");
+    return;
+  }
+  f.log_deleted = false;
+  outcome.rewritten.push_back(file.full().string() + " of session " + job.session_id +
+                              " was deleted under magcald; rewritten with its " +
+                              std::to_string(view.size()) + " samples from memory");
+}
+
+}  // namespace
+
+SyncOutcome write_session_files(const StateDir& state_dir, const SyncJob& job,
+                                const std::function<void()>& session_saved) {
+  SessionFiles& f = *job.files;
+  const std::string& id = job.session_id;
+  SyncOutcome outcome;
+  bool directory_ok = true;
+  if (job.session_file || job.rewrite) {
+    if (auto error = storage::make_directory(state_dir.session_directory(id))) {
+      outcome.errors.push_back(*error);
+      directory_ok = false;
+    }
+  }
+  if (directory_ok && job.session_file) {
+    if (auto error = storage::write_file_atomic(state_dir.session_file(id, StateDir::kSessionFile),
+                                                *job.session_file)) {
+      outcome.errors.push_back(*error);
+    } else {
+      outcome.session_saved = true;
+      session_saved();
+    }
+  }
+  if (job.open_files && outcome.session_saved) {
+    if (auto error =
+            f.log.open(state_dir.session_file(id, StateDir::kSamplesFile), job.samples_header))
+      outcome.errors.push_back(*error);
+    else {
+      f.files_ready = true;
+      f.log_units = job.units;
+    }
+  }
+  if (job.rewrite && outcome.session_saved) rewrite_samples(state_dir, job, outcome);
+  if (f.files_ready && !job.bytes.empty()) {
+    if (auto error = f.log.write_synced(job.bytes, outcome.written))
+      outcome.errors.push_back(*error);
+  }
+  // Checked after each write: a deleted file takes writes without an error, and loses them.
+  if (f.files_ready && f.log.is_open() && f.log.unlinked()) {
+    outcome.errors.push_back(state_dir.session_file(id, StateDir::kSamplesFile).full().string() +
+                             " of session " + id +
+                             " was deleted while open; rewriting it from the samples in memory");
+    f.log.close();
+    f.files_ready = false;
+    f.log_deleted = true;
+    outcome.written = job.bytes.size();  // the rewrite writes every sample held
+    outcome.deleted_found = true;
+  }
+  if (job.close && outcome.written == job.bytes.size()) f.log.close();
+  return outcome;
+}
+
+}  // namespace magcal::daemon

@@ -1,0 +1,59 @@
+// Writing one session's files: its directory, session.json and samples.csv, from a sync job
+// SessionStore took under its lock. Touches only the job, the session's writer-side state and the
+// state dir; the store takes the jobs and records their outcomes under its lock.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "sample_chunks.hpp"
+#include "state_dir.hpp"
+#include "storage.hpp"
+
+namespace magcal::daemon {
+
+// The writer's side of a session's files, used under SessionStore's write_mutex_ only.
+struct SessionFiles {
+  bool files_ready = false;  // directory, session.json and samples.csv exist
+  std::string log_units;     // the unit samples.csv's header names
+  storage::SampleLog log;    // its fd only; the bytes are the store's
+  bool log_broken = false;   // gave up writing samples.csv (disk broken too long)
+  bool log_deleted = false;  // samples.csv was found deleted while open: rewrite it from memory
+};
+
+// What one session needs written, taken under the store's lock, written outside it.
+struct SyncJob {
+  std::string session_id;
+  SessionFiles* files = nullptr;              // the session's, under write_mutex_
+  std::optional<std::string> session_file;    // session.json content
+  std::uint64_t version = 0;                  // ... of this version
+  bool open_files = false;                    // create the dir and open samples.csv first
+  std::string samples_header;                 // ... whose header names the session's unit
+  std::string units;                          // ... that unit
+  std::optional<SampleChunks::View> rewrite;  // samples.csv was deleted: write these anew
+  bool relabel = false;  // ... or its header names a unit the session no longer has
+  std::string bytes;     // sample lines to append
+  bool close = false;    // close samples.csv once all is written
+};
+
+// How a job's writing went.
+struct SyncOutcome {
+  bool session_saved = false;  // session.json was written
+  std::size_t written = 0;     // bytes of the job's `bytes` that reached samples.csv
+  // samples.csv turned out deleted while open: the next pass rewrites it.
+  bool deleted_found = false;
+  std::vector<std::string> errors;     // storage failures, for /status and the log
+  std::vector<std::string> rewritten;  // samples files rewritten after a deletion
+};
+
+// Writes `job` into `state_dir`: its directory, session.json, then samples.csv (opened,
+// rewritten or appended to). `session_saved` runs as soon as session.json is on disk, so the
+// pass's documents may follow it.
+SyncOutcome write_session_files(const StateDir& state_dir, const SyncJob& job,
+                                const std::function<void()>& session_saved);
+
+}  // namespace magcal::daemon
