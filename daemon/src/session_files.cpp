@@ -9,8 +9,8 @@ namespace magcal::daemon {
 namespace {
 
 // samples.csv anew from memory: it was deleted, or its header names another unit.
-void rewrite_samples(const StateDir& state_dir, const SyncJob& job, SyncOutcome& outcome) {
-  SessionFiles& f = *job.files;
+void rewrite_samples(const StateDir& state_dir, const SyncJob& job, SessionFiles& f,
+                     SyncOutcome& outcome) {
   const SampleChunks::View& view = *job.rewrite;
   std::size_t next = view.from();
   const auto next_block = [&](std::string& block) {
@@ -38,9 +38,8 @@ void rewrite_samples(const StateDir& state_dir, const SyncJob& job, SyncOutcome&
 
 }  // namespace
 
-SyncOutcome write_session_files(const StateDir& state_dir, const SyncJob& job,
+SyncOutcome write_session_files(const StateDir& state_dir, const SyncJob& job, SessionFiles& f,
                                 const std::function<void()>& session_saved) {
-  SessionFiles& f = *job.files;
   const std::string& id = job.session_id;
   SyncOutcome outcome;
   bool directory_ok = true;
@@ -68,7 +67,7 @@ SyncOutcome write_session_files(const StateDir& state_dir, const SyncJob& job,
       f.log_units = job.units;
     }
   }
-  if (job.rewrite && outcome.session_saved) rewrite_samples(state_dir, job, outcome);
+  if (job.rewrite && outcome.session_saved) rewrite_samples(state_dir, job, f, outcome);
   if (f.files_ready && !job.bytes.empty()) {
     if (auto error = f.log.write_synced(job.bytes, outcome.written))
       outcome.errors.push_back(*error);

@@ -16,7 +16,8 @@
 
 namespace magcal::daemon {
 
-// The writer's side of a session's files, used under SessionStore's write_mutex_ only.
+// The writer's side of a session's files: what is on disk of it and samples.csv's fd. Kept by
+// the store beside each session, used under its write_mutex_ only.
 struct SessionFiles {
   bool files_ready = false;  // directory, session.json and samples.csv exist
   std::string log_units;     // the unit samples.csv's header names
@@ -28,7 +29,6 @@ struct SessionFiles {
 // What one session needs written, taken under the store's lock, written outside it.
 struct SyncJob {
   std::string session_id;
-  SessionFiles* files = nullptr;              // the session's, under write_mutex_
   std::optional<std::string> session_file;    // session.json content
   std::uint64_t version = 0;                  // ... of this version
   bool open_files = false;                    // create the dir and open samples.csv first
@@ -51,9 +51,9 @@ struct SyncOutcome {
 };
 
 // Writes `job` into `state_dir`: its directory, session.json, then samples.csv (opened,
-// rewritten or appended to). `session_saved` runs as soon as session.json is on disk, so the
-// pass's documents may follow it.
-SyncOutcome write_session_files(const StateDir& state_dir, const SyncJob& job,
+// rewritten or appended to) through `files`, the session's. `session_saved` runs as soon as
+// session.json is on disk, so the pass's documents may follow it.
+SyncOutcome write_session_files(const StateDir& state_dir, const SyncJob& job, SessionFiles& files,
                                 const std::function<void()>& session_saved);
 
 }  // namespace magcal::daemon

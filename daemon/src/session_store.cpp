@@ -26,7 +26,7 @@ ChipSource chip_source_of(const Session& s) {
 
 }  // namespace
 
-struct SessionStore::Stored : Session, SessionFiles {
+struct SessionStore::Stored : Session {
   Stored() = default;
   explicit Stored(Session&& loaded) : Session(std::move(loaded)) {}
   // Under mutex_:
@@ -38,8 +38,8 @@ struct SessionStore::Stored : Session, SessionFiles {
   // take a result.json or verification.json, which a crash would otherwise leave in a
   // directory without a session.json.
   bool session_on_disk = false;
-  // Under write_mutex_, the writer's side (SessionFiles): samples.csv's fd, whose bytes are
-  // `pending`.
+  // Under write_mutex_: the writer's side, samples.csv's fd, whose bytes are `pending`.
+  SessionFiles files;
 };
 
 SessionStore::SessionStore(fs::path state_dir, std::uint64_t default_max_samples)
@@ -111,7 +111,7 @@ bool SessionStore::sync_pass() {
   bool deleted_found = false;
   for (std::size_t i = 0; i < jobs.size(); ++i) {
     Stored& s = *sessions[i];
-    outcomes.push_back(write_session_files(state_dir_, jobs[i], [&] {
+    outcomes.push_back(write_session_files(state_dir_, jobs[i], s.files, [&] {
       std::lock_guard lock(mutex_);  // now, so this pass's documents may follow it
       s.session_on_disk = true;
     }));
@@ -139,27 +139,26 @@ bool SessionStore::sync_pass() {
 std::optional<SyncJob> SessionStore::take_sync_job_locked(Stored& s) {
   SyncJob job;
   job.session_id = s.id;
-  job.files = &s;
   job.samples_header = storage::samples_header(s.units);
   job.units = s.units;
-  job.open_files =
-      !s.files_ready && !s.log_broken && !s.log_deleted && (s.collecting || !s.pending.empty());
+  job.open_files = !s.files.files_ready && !s.files.log_broken && !s.files.log_deleted &&
+                   (s.collecting || !s.pending.empty());
   // Opened at the start, before the first samples said their unit (add_samples_locked): the
   // header must name theirs. Only a session without samples changes unit, so all are in memory.
-  if (s.files_ready && !s.log_broken && s.log_units != s.units &&
+  if (s.files.files_ready && !s.files.log_broken && s.files.log_units != s.units &&
       s.samples.size() == s.sample_count) {
     job.rewrite = s.samples.view(0, SIZE_MAX);
     job.relabel = true;
     s.pending.clear();
   }
-  if (s.log_deleted) {
+  if (s.files.log_deleted) {
     // Every sample of the session is in memory: the new file gets them all, so what waited
     // for the old one is not written twice.
     if (s.samples.size() == s.sample_count) {
       job.rewrite = s.samples.view(0, SIZE_MAX);
       s.pending.clear();
-    } else if (!s.log_broken) {
-      s.log_broken = true;
+    } else if (!s.files.log_broken) {
+      s.files.log_broken = true;
       s.pending.clear();
       log::error("storage: the samples file of session " + s.id +
                  " was deleted and its samples are no longer all in memory; it is not "
@@ -170,10 +169,10 @@ std::optional<SyncJob> SessionStore::take_sync_job_locked(Stored& s) {
     job.session_file = s.to_file_json().dump(2) + "\n";
     job.version = s.version;
   }
-  if (!s.log_broken) job.bytes = std::move(s.pending);
+  if (!s.files.log_broken) job.bytes = std::move(s.pending);
   s.pending.clear();
   job.close = s.close_log;
-  if (job.session_file || !job.bytes.empty() || (job.close && s.log.is_open())) return job;
+  if (job.session_file || !job.bytes.empty() || (job.close && s.files.log.is_open())) return job;
   return std::nullopt;
 }
 
@@ -185,8 +184,8 @@ void SessionStore::record_sync_job_locked(Stored& s, const SyncJob& job,
   if (s.pending.size() > kMaxPendingBytes) {
     s.pending.clear();
     s.pending.shrink_to_fit();
-    s.log_broken = true;
-    s.log.close();
+    s.files.log_broken = true;
+    s.files.log.close();
     log::error("storage: giving up on the samples file of session " + s.id +
                "; its samples are kept in memory only");
   }

@@ -1350,15 +1350,14 @@ TEST(SessionFiles, AJobWritesSessionJsonThenSamplesAndFindsADeletedSamplesFile) 
   SessionFiles files;
   SyncJob job;
   job.session_id = "20260101-100000-1";
-  job.files = &files;
   job.session_file = "{\"id\": \"20260101-100000-1\"}\n";
   job.open_files = true;
   job.samples_header = storage::samples_header("uT");
   job.units = "uT";
   storage::append_sample_line(job.bytes, Eigen::Vector3d(1, 2, 3));
   int saved = 0;
-  const SyncOutcome first = write_session_files(state_dir, job, [&] { ++saved; });
-  EXPECT_TRUE(first.errors.empty()) << first.errors.front();
+  const SyncOutcome first = write_session_files(state_dir, job, files, [&] { ++saved; });
+  EXPECT_TRUE(first.errors.empty()) << testing::PrintToString(first.errors);
   EXPECT_TRUE(first.session_saved);
   EXPECT_EQ(saved, 1);
   EXPECT_EQ(first.written, job.bytes.size());
@@ -1371,9 +1370,8 @@ TEST(SessionFiles, AJobWritesSessionJsonThenSamplesAndFindsADeletedSamplesFile) 
   fs::remove(session / "samples.csv");
   SyncJob append;
   append.session_id = job.session_id;
-  append.files = &files;
   storage::append_sample_line(append.bytes, Eigen::Vector3d(4, 5, 6));
-  const SyncOutcome second = write_session_files(state_dir, append, [&] { ++saved; });
+  const SyncOutcome second = write_session_files(state_dir, append, files, [&] { ++saved; });
   EXPECT_EQ(saved, 1) << "no session.json in this job";
   EXPECT_TRUE(second.deleted_found);
   EXPECT_EQ(second.written, append.bytes.size());
