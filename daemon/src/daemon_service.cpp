@@ -314,11 +314,11 @@ Reply DaemonService::verify(const json& body) {
     const std::string id = body["session"].get<std::string>();
     if (!store_.session_json(id))
       return api_error(404, ApiError::no_such_session, "no session '" + id + "'");
-    std::string why;
-    snapshot = store_.session_samples(id, &why);
-    if (!snapshot)
+    auto loaded = store_.session_samples(id);
+    if (const auto* why = std::get_if<std::string>(&loaded))
       return api_error(409, ApiError::samples_unavailable,
-                       "the samples of session '" + id + "' cannot be read: " + why);
+                       "the samples of session '" + id + "' cannot be read: " + *why);
+    snapshot = std::move(std::get<FitSnapshot>(loaded));
   } else {
     snapshot = store_.snapshot();
     if (!snapshot)
@@ -568,20 +568,20 @@ std::shared_ptr<storage::SamplesReader> DaemonService::rest_from_file(const std:
                  " of its samples unsent: session '" + id + "' is no longer the newest and " + why);
     return nullptr;
   };
-  std::string why;
-  auto found = store_.session_samples_file(id, &why);
-  if (!found) return cut(why);
-  if (!found->file) return cut("its samples in memory changed");
-  if (found->samples < end)
-    return cut("its samples.csv holds " + std::to_string(found->samples) + " of the " +
+  auto checked = store_.session_samples_file(id);
+  if (const auto* why = std::get_if<std::string>(&checked)) return cut(*why);
+  SessionStore::SamplesFile& found = std::get<SessionStore::SamplesFile>(checked);
+  if (!found.file) return cut("its samples in memory changed");
+  if (found.samples < end)
+    return cut("its samples.csv holds " + std::to_string(found.samples) + " of the " +
                std::to_string(end) + " samples announced");
   Eigen::Vector3d sample;
   for (std::size_t skipped = 0; skipped < next; ++skipped)
-    if (!next_file_sample(*found->file, sample))
-      return cut(found->file->error().value_or("its samples.csv changed while it was read"));
+    if (!next_file_sample(*found.file, sample))
+      return cut(found.file->error().value_or("its samples.csv changed while it was read"));
   log::info("GET " + path + ": session '" + id + "' is no longer the newest; its samples from " +
             std::to_string(next) + " on are sent from its samples.csv");
-  return std::move(found->file);
+  return std::move(found.file);
 }
 
 Reply DaemonService::session_samples(const std::string& id) {
@@ -591,22 +591,22 @@ Reply DaemonService::session_samples(const std::string& id) {
   // The newest session is in memory: served as /samples serves it, a slice at a time.
   if (const auto extent = store_.sample_extent(); extent && extent->session_id == id)
     return memory_samples(0, path);
-  std::string why;
-  auto found = store_.session_samples_file(id, &why);
-  if (!found)
+  auto checked = store_.session_samples_file(id);
+  if (const auto* why = std::get_if<std::string>(&checked))
     return api_error(409, ApiError::samples_unavailable,
-                     "the samples of session '" + id + "' cannot be read: " + why);
-  if (!found->file) return memory_samples(0, path);  // it is the current session
+                     "the samples of session '" + id + "' cannot be read: " + *why);
+  SessionStore::SamplesFile& found = std::get<SessionStore::SamplesFile>(checked);
+  if (!found.file) return memory_samples(0, path);  // it is the current session
   Reply reply;
   reply.content_type = "text/csv; charset=utf-8";
   reply.headers = {{"X-Magcal-Session", id},
-                   {"X-Magcal-Samples-Next", std::to_string(found->samples)}};
+                   {"X-Magcal-Samples-Next", std::to_string(found.samples)}};
   // The file was read through before the first byte, so a cut one is refused with 409; the
   // rows are its second pass, read and formatted a slice at a time, so a reply holds one slice
   // whatever the file's length. A file that no longer holds them (cut, rewritten in place)
   // cuts the reply short: the client sees no final chunk, never a shorter CSV.
-  reply.stream = [file = std::move(found->file), left = found->samples,
-                  header = samples_reply_header(found->chip, found->chip_source, found->units),
+  reply.stream = [file = std::move(found.file), left = found.samples,
+                  header = samples_reply_header(found.chip, found.chip_source, found.units),
                   path](std::string& piece) mutable {
     piece.clear();
     if (!header.empty()) {

@@ -387,18 +387,14 @@ std::optional<std::string> samples_unavailable(const fs::path& file,
 
 }  // namespace
 
-std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
-                                                         std::string* error) {
+std::variant<FitSnapshot, std::string> SessionStore::session_samples(const std::string& id) {
   fs::path file;
   FitSnapshot snapshot;
   std::uint64_t recorded = 0;  // the count session.json keeps (0 for sessions that kept none)
   {
     std::lock_guard lock(mutex_);
     const Stored* s = find_locked(id);
-    if (s == nullptr) {
-      if (error != nullptr) *error = "no session '" + id + "'";
-      return std::nullopt;
-    }
+    if (s == nullptr) return "no session '" + id + "'";
     snapshot = FitSnapshot{id, {}, s->chip, s->units, chip_source_of(*s)};
     if (s == current_locked()) {
       snapshot.samples = s->samples.view(0, SIZE_MAX).copy();
@@ -409,26 +405,21 @@ std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
   }
   // An older session is on disk only; reading it must not hold up the I/O thread or /status.
   storage::LoadedSamples loaded = storage::read_samples_csv(file);
-  if (auto why = samples_unavailable(file, loaded, loaded.samples.size(), recorded)) {
-    if (error != nullptr) *error = *why;
-    return std::nullopt;
-  }
+  if (auto why = samples_unavailable(file, loaded, loaded.samples.size(), recorded))
+    return std::move(*why);
   snapshot.samples = std::move(loaded.samples);
   return snapshot;
 }
 
-std::optional<SessionStore::SamplesFile> SessionStore::session_samples_file(const std::string& id,
-                                                                            std::string* error) {
+std::variant<SessionStore::SamplesFile, std::string> SessionStore::session_samples_file(
+    const std::string& id) {
   fs::path path;
   SamplesFile found;
   std::uint64_t recorded = 0;
   {
     std::lock_guard lock(mutex_);
     const Stored* s = find_locked(id);
-    if (s == nullptr) {
-      if (error != nullptr) *error = "no session '" + id + "'";
-      return std::nullopt;
-    }
+    if (s == nullptr) return "no session '" + id + "'";
     found = SamplesFile{id, s->chip, s->units, chip_source_of(*s), 0, nullptr};
     if (s == current_locked()) return found;
     path = state_dir_.session_file(s->id, StateDir::kSamplesFile).full();
@@ -439,10 +430,7 @@ std::optional<SessionStore::SamplesFile> SessionStore::session_samples_file(cons
   storage::LoadedSamples counted = storage::read_samples(*reader, [](const Eigen::Vector3d&) {});
   const std::size_t samples = counted.sample_count;
   if (!counted.error && reader->is_open() && !reader->rewind()) counted.error = reader->error();
-  if (auto why = samples_unavailable(path, counted, samples, recorded)) {
-    if (error != nullptr) *error = *why;
-    return std::nullopt;
-  }
+  if (auto why = samples_unavailable(path, counted, samples, recorded)) return std::move(*why);
   found.samples = samples;
   found.file = std::move(reader);
   return found;

@@ -30,6 +30,7 @@
 #include <optional>
 #include <string>
 #include <utility>
+#include <variant>
 #include <vector>
 
 #include <Eigen/Core>
@@ -141,9 +142,9 @@ class SessionStore {
   };
   std::optional<SampleExtent> sample_extent();
   // The samples of session `id`: from memory for the newest session, else read from its
-  // samples.csv (outside the lock). nullopt for an unknown id, or a file that is missing,
-  // unreadable or holds fewer samples than the session recorded (`error` says which, when given).
-  std::optional<FitSnapshot> session_samples(const std::string& id, std::string* error = nullptr);
+  // samples.csv (outside the lock). Else why not: an unknown id, or a file that is missing,
+  // unreadable or holds fewer samples than the session recorded.
+  std::variant<FitSnapshot, std::string> session_samples(const std::string& id);
   // Session `id`'s samples.csv to be streamed (GET /sessions/{id}/samples): read through once
   // and refused as session_samples refuses it, then rewound, so a reply holds one block of the
   // file whatever its length. `file` is null for the current session: it is served from memory.
@@ -153,8 +154,7 @@ class SessionStore {
     std::size_t samples = 0;  // the samples the check counted: the rows the stream sends
     std::shared_ptr<storage::SamplesReader> file;
   };
-  std::optional<SamplesFile> session_samples_file(const std::string& id,
-                                                  std::string* error = nullptr);
+  std::variant<SamplesFile, std::string> session_samples_file(const std::string& id);
   // Fits and verifications stored after `since_seq` (a result_seq) or, when `since_time` is
   // given, made after that ISO 8601 UTC time, oldest first, at most `limit` of them; see GET
   // /results. Each session has its latest fit and its latest verification.
