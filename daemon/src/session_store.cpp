@@ -38,12 +38,8 @@ struct SessionStore::Stored : Session {
   // take a result.json or verification.json, which a crash would otherwise leave in a
   // directory without a session.json.
   bool session_on_disk = false;
-  // Under write_mutex_ (the writer's side):
-  bool files_ready = false;  // directory, session.json and samples.csv exist
-  std::string log_units;     // the unit samples.csv's header names
-  storage::SampleLog log;    // its fd only; the bytes are `pending`
-  bool log_broken = false;   // gave up writing samples.csv (disk broken too long)
-  bool log_deleted = false;  // samples.csv was found deleted while open: rewrite it from memory
+  // Under write_mutex_: the writer's side, samples.csv's fd, whose bytes are `pending`.
+  SessionFiles files;
 };
 
 SessionStore::SessionStore(fs::path state_dir, std::uint64_t default_max_samples)
@@ -93,43 +89,44 @@ void SessionStore::set_after_sync(std::function<void()> hook) {
   after_sync_ = std::move(hook);
 }
 
-// What one session needs written, taken under mutex_, written outside it.
-struct SessionStore::SyncJob {
-  Stored* session = nullptr;
-  std::optional<std::string> session_file;    // session.json content
-  std::uint64_t version = 0;                  // ... of this version
-  bool open_files = false;                    // create the dir and open samples.csv first
-  std::string samples_header;                 // ... whose header names the session's unit
-  std::string units;                          // ... that unit
-  std::optional<SampleChunks::View> rewrite;  // samples.csv was deleted: write these anew
-  bool relabel = false;     // ... or its header names a unit the session no longer has
-  std::string bytes;        // sample lines to append
-  std::size_t written = 0;  // ... of which reached the file
-  bool close = false;       // close samples.csv once all is written
-  bool session_saved = false;
-};
-
 bool SessionStore::sync_pass() {
+  std::vector<Stored*> sessions;  // of each job
   std::vector<SyncJob> jobs;
   std::vector<DocumentKey> documents;  // results, verifications, self-tests not on disk yet
   {
     std::lock_guard lock(mutex_);
-    for (auto& owned : sessions_)
-      if (auto job = take_sync_job_locked(*owned)) jobs.push_back(std::move(*job));
+    for (auto& owned : sessions_) {
+      if (auto job = take_sync_job_locked(*owned)) {
+        sessions.push_back(owned.get());
+        jobs.push_back(std::move(*job));
+      }
+    }
     for (const auto& [key, content] : unsaved_documents_) documents.push_back(key);
   }
   if (jobs.empty() && documents.empty()) return false;
 
+  std::vector<SyncOutcome> outcomes;
   std::vector<std::string> errors;
   std::vector<std::string> rewritten;  // what the rewrites did, for /status and the log
   bool deleted_found = false;
-  for (SyncJob& job : jobs) deleted_found |= write_session_files(job, errors, rewritten);
+  for (std::size_t i = 0; i < jobs.size(); ++i) {
+    Stored& s = *sessions[i];
+    outcomes.push_back(write_session_files(state_dir_, jobs[i], s.files, [&] {
+      std::lock_guard lock(mutex_);  // now, so this pass's documents may follow it
+      s.session_on_disk = true;
+    }));
+    SyncOutcome& outcome = outcomes.back();
+    deleted_found |= outcome.deleted_found;
+    errors.insert(errors.end(), outcome.errors.begin(), outcome.errors.end());
+    for (auto& message : outcome.rewritten) rewritten.push_back(std::move(message));
+  }
   // After session.json, which says the session has a result.
   for (const auto& [session_id, file] : documents)
     if (auto error = write_document(session_id, file)) errors.push_back(*error);
 
   std::lock_guard lock(mutex_);
-  for (SyncJob& job : jobs) record_sync_job_locked(job);
+  for (std::size_t i = 0; i < jobs.size(); ++i)
+    record_sync_job_locked(*sessions[i], jobs[i], outcomes[i]);
   for (const auto& error : errors) storage_failed_locked(error);
   for (auto& message : rewritten) {
     log::warning("storage: " + message);
@@ -139,29 +136,29 @@ bool SessionStore::sync_pass() {
   return deleted_found;
 }
 
-std::optional<SessionStore::SyncJob> SessionStore::take_sync_job_locked(Stored& s) {
+std::optional<SyncJob> SessionStore::take_sync_job_locked(Stored& s) {
   SyncJob job;
-  job.session = &s;
+  job.session_id = s.id;
   job.samples_header = storage::samples_header(s.units);
   job.units = s.units;
-  job.open_files =
-      !s.files_ready && !s.log_broken && !s.log_deleted && (s.collecting || !s.pending.empty());
+  job.open_files = !s.files.files_ready && !s.files.log_broken && !s.files.log_deleted &&
+                   (s.collecting || !s.pending.empty());
   // Opened at the start, before the first samples said their unit (add_samples_locked): the
   // header must name theirs. Only a session without samples changes unit, so all are in memory.
-  if (s.files_ready && !s.log_broken && s.log_units != s.units &&
+  if (s.files.files_ready && !s.files.log_broken && s.files.log_units != s.units &&
       s.samples.size() == s.sample_count) {
     job.rewrite = s.samples.view(0, SIZE_MAX);
     job.relabel = true;
     s.pending.clear();
   }
-  if (s.log_deleted) {
+  if (s.files.log_deleted) {
     // Every sample of the session is in memory: the new file gets them all, so what waited
     // for the old one is not written twice.
     if (s.samples.size() == s.sample_count) {
       job.rewrite = s.samples.view(0, SIZE_MAX);
       s.pending.clear();
-    } else if (!s.log_broken) {
-      s.log_broken = true;
+    } else if (!s.files.log_broken) {
+      s.files.log_broken = true;
       s.pending.clear();
       log::error("storage: the samples file of session " + s.id +
                  " was deleted and its samples are no longer all in memory; it is not "
@@ -172,100 +169,23 @@ std::optional<SessionStore::SyncJob> SessionStore::take_sync_job_locked(Stored& 
     job.session_file = s.to_file_json().dump(2) + "\n";
     job.version = s.version;
   }
-  if (!s.log_broken) job.bytes = std::move(s.pending);
+  if (!s.files.log_broken) job.bytes = std::move(s.pending);
   s.pending.clear();
   job.close = s.close_log;
-  if (job.session_file || !job.bytes.empty() || (job.close && s.log.is_open())) return job;
+  if (job.session_file || !job.bytes.empty() || (job.close && s.files.log.is_open())) return job;
   return std::nullopt;
 }
 
-bool SessionStore::write_session_files(SyncJob& job, std::vector<std::string>& errors,
-                                       std::vector<std::string>& rewritten) {
-  Stored& s = *job.session;
-  bool directory_ok = true;
-  if (job.session_file || job.rewrite) {
-    if (auto error = storage::make_directory(state_dir_.session_directory(s.id))) {
-      errors.push_back(*error);
-      directory_ok = false;
-    }
-  }
-  if (directory_ok && job.session_file) {
-    if (auto error = storage::write_file_atomic(
-            state_dir_.session_file(s.id, StateDir::kSessionFile), *job.session_file)) {
-      errors.push_back(*error);
-    } else {
-      job.session_saved = true;
-      std::lock_guard lock(mutex_);  // now, so this pass's documents may follow it
-      s.session_on_disk = true;
-    }
-  }
-  if (job.open_files && job.session_saved) {
-    if (auto error =
-            s.log.open(state_dir_.session_file(s.id, StateDir::kSamplesFile), job.samples_header))
-      errors.push_back(*error);
-    else {
-      s.files_ready = true;
-      s.log_units = job.units;
-    }
-  }
-  if (job.rewrite && job.session_saved) rewrite_samples(job, errors, rewritten);
-  if (s.files_ready && !job.bytes.empty()) {
-    if (auto error = s.log.write_synced(job.bytes, job.written)) errors.push_back(*error);
-  }
-  // Checked after each write: a deleted file takes writes without an error, and loses them.
-  bool deleted_found = false;
-  if (s.files_ready && s.log.is_open() && s.log.unlinked()) {
-    errors.push_back(state_dir_.session_file(s.id, StateDir::kSamplesFile).full().string() +
-                     " of session " + s.id +
-                     " was deleted while open; rewriting it from the samples in memory");
-    s.log.close();
-    s.files_ready = false;
-    s.log_deleted = true;
-    job.written = job.bytes.size();  // the rewrite writes every sample held
-    deleted_found = true;
-  }
-  if (job.close && job.written == job.bytes.size()) s.log.close();
-  return deleted_found;
-}
-
-void SessionStore::rewrite_samples(SyncJob& job, std::vector<std::string>& errors,
-                                   std::vector<std::string>& rewritten) {
-  Stored& s = *job.session;
-  const SampleChunks::View& view = *job.rewrite;
-  std::size_t next = view.from();
-  const auto next_block = [&](std::string& block) {
-    for (const std::size_t end = std::min(next + 4096, view.to()); next < end; ++next)
-      storage::append_sample_line(block, view[next]);
-    return next < view.to();
-  };
-  const storage::StatePath file = state_dir_.session_file(s.id, StateDir::kSamplesFile);
-  if (auto error = s.log.replace(file, job.samples_header, next_block)) {
-    errors.push_back(*error);
-    return;
-  }
-  s.files_ready = true;
-  s.log_units = job.units;
-  if (job.relabel) {  // no damage: not a rewrite /status reports
-    log::info("storage: " + file.full().string() + " of session " + s.id + " now headed in " +
-              job.units + ", the unit of its first samples");
-    return;
-  }
-  s.log_deleted = false;
-  rewritten.push_back(file.full().string() + " of session " + s.id +
-                      " was deleted under magcald; rewritten with its " +
-                      std::to_string(view.size()) + " samples from memory");
-}
-
-void SessionStore::record_sync_job_locked(SyncJob& job) {
-  Stored& s = *job.session;
-  if (job.session_saved) s.saved_version = std::max(s.saved_version, job.version);
+void SessionStore::record_sync_job_locked(Stored& s, const SyncJob& job,
+                                          const SyncOutcome& outcome) {
+  if (outcome.session_saved) s.saved_version = std::max(s.saved_version, job.version);
   // Unwritten bytes go back in front of what arrived meanwhile: the file never gets a hole.
-  if (job.written < job.bytes.size()) s.pending.insert(0, job.bytes, job.written);
+  if (outcome.written < job.bytes.size()) s.pending.insert(0, job.bytes, outcome.written);
   if (s.pending.size() > kMaxPendingBytes) {
     s.pending.clear();
     s.pending.shrink_to_fit();
-    s.log_broken = true;
-    s.log.close();
+    s.files.log_broken = true;
+    s.files.log.close();
     log::error("storage: giving up on the samples file of session " + s.id +
                "; its samples are kept in memory only");
   }
@@ -467,18 +387,14 @@ std::optional<std::string> samples_unavailable(const fs::path& file,
 
 }  // namespace
 
-std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
-                                                         std::string* error) {
+std::variant<FitSnapshot, std::string> SessionStore::session_samples(const std::string& id) {
   fs::path file;
   FitSnapshot snapshot;
   std::uint64_t recorded = 0;  // the count session.json keeps (0 for sessions that kept none)
   {
     std::lock_guard lock(mutex_);
     const Stored* s = find_locked(id);
-    if (s == nullptr) {
-      if (error != nullptr) *error = "no session '" + id + "'";
-      return std::nullopt;
-    }
+    if (s == nullptr) return "no session '" + id + "'";
     snapshot = FitSnapshot{id, {}, s->chip, s->units, chip_source_of(*s)};
     if (s == current_locked()) {
       snapshot.samples = s->samples.view(0, SIZE_MAX).copy();
@@ -489,26 +405,21 @@ std::optional<FitSnapshot> SessionStore::session_samples(const std::string& id,
   }
   // An older session is on disk only; reading it must not hold up the I/O thread or /status.
   storage::LoadedSamples loaded = storage::read_samples_csv(file);
-  if (auto why = samples_unavailable(file, loaded, loaded.samples.size(), recorded)) {
-    if (error != nullptr) *error = *why;
-    return std::nullopt;
-  }
+  if (auto why = samples_unavailable(file, loaded, loaded.samples.size(), recorded))
+    return std::move(*why);
   snapshot.samples = std::move(loaded.samples);
   return snapshot;
 }
 
-std::optional<SessionStore::SamplesFile> SessionStore::session_samples_file(const std::string& id,
-                                                                            std::string* error) {
+std::variant<SessionStore::SamplesFile, std::string> SessionStore::session_samples_file(
+    const std::string& id) {
   fs::path path;
   SamplesFile found;
   std::uint64_t recorded = 0;
   {
     std::lock_guard lock(mutex_);
     const Stored* s = find_locked(id);
-    if (s == nullptr) {
-      if (error != nullptr) *error = "no session '" + id + "'";
-      return std::nullopt;
-    }
+    if (s == nullptr) return "no session '" + id + "'";
     found = SamplesFile{id, s->chip, s->units, chip_source_of(*s), 0, nullptr};
     if (s == current_locked()) return found;
     path = state_dir_.session_file(s->id, StateDir::kSamplesFile).full();
@@ -519,10 +430,7 @@ std::optional<SessionStore::SamplesFile> SessionStore::session_samples_file(cons
   storage::LoadedSamples counted = storage::read_samples(*reader, [](const Eigen::Vector3d&) {});
   const std::size_t samples = counted.sample_count;
   if (!counted.error && reader->is_open() && !reader->rewind()) counted.error = reader->error();
-  if (auto why = samples_unavailable(path, counted, samples, recorded)) {
-    if (error != nullptr) *error = *why;
-    return std::nullopt;
-  }
+  if (auto why = samples_unavailable(path, counted, samples, recorded)) return std::move(*why);
   found.samples = samples;
   found.file = std::move(reader);
   return found;
