@@ -39,6 +39,26 @@ std::unique_ptr<DaemonProcess> start_daemon(std::vector<std::string> args) {
   return daemon;
 }
 
+// A state dir owned by nobody, for a daemon run as nobody (kAsNobody): permissions then bind it
+// as they bind a service user, where root (CI) would pass every check.
+fs::path nobody_state_dir(const TempDir& dir) {
+  fs::permissions(dir.path(), fs::perms(0755));
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  if (::chown(state.c_str(), kNobody, kNobody) != 0)
+    throw std::runtime_error("cannot chown " + state.string());
+  return state;
+}
+
+// magcald as nobody on `state`, reading the simulated sensor.
+DaemonConfig nobody_on_sim(const fs::path& state) {
+  DaemonConfig config;
+  config.args = {"--device", "sim:rate=75"};
+  config.state_dir = state;
+  config.command_prefix = kAsNobody;
+  return config;
+}
+
 // A bridge played by the test on a pty: it answers identify (and only that), so the self-test
 // times out into a 504; a text device has no commands at all (501).
 class PlayedBridge {
@@ -525,15 +545,8 @@ TEST(DeviceApi, OnlyTheNewestTenPendingSelfTestsAreKept) {
 // the session's selftest.json is on disk: killed meanwhile, the test is still there once.
 TEST(DeviceApi, APendingSelfTestTakenBeforeItsSessionIsOnDiskSurvivesAKill) {
   TempDir dir;
-  fs::permissions(dir.path(), fs::perms(0755));
-  const fs::path state = dir.path() / "state";
-  fs::create_directory(state);
-  ASSERT_EQ(::chown(state.c_str(), kNobody, kNobody), 0);
-  DaemonConfig config;
-  config.args = {"--device", "sim:rate=75"};
-  config.state_dir = state;
-  config.command_prefix = kAsNobody;
-  DaemonProcess daemon(config);
+  const fs::path state = nobody_state_dir(dir);
+  DaemonProcess daemon(nobody_on_sim(state));
   daemon.start();
   ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
   const auto reply = daemon.post("/selftest");
@@ -571,15 +584,8 @@ TEST(DeviceApi, APendingSelfTestTakenBeforeItsSessionIsOnDiskSurvivesAKill) {
 // test and the pending file no longer does, so it is kept exactly once.
 TEST(DeviceApi, APendingSelfTestLeavesThePendingFileOnceItsSessionsFileIsOnDisk) {
   TempDir dir;
-  fs::permissions(dir.path(), fs::perms(0755));
-  const fs::path state = dir.path() / "state";
-  fs::create_directory(state);
-  ASSERT_EQ(::chown(state.c_str(), kNobody, kNobody), 0);
-  DaemonConfig config;
-  config.args = {"--device", "sim:rate=75"};
-  config.state_dir = state;
-  config.command_prefix = kAsNobody;
-  DaemonProcess daemon(config);
+  const fs::path state = nobody_state_dir(dir);
+  DaemonProcess daemon(nobody_on_sim(state));
   daemon.start();
   ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
   const auto reply = daemon.post("/selftest");
@@ -664,19 +670,12 @@ json planted_self_test(const std::string& at) {
 // storage.unreadable, and once the file can be read they are appended to what it holds.
 TEST(DeviceApi, AnUnreadablePendingSelftestJsonIsNotWrittenOverAndLosesNoEntry) {
   TempDir dir;
-  fs::permissions(dir.path(), fs::perms(0755));
-  const fs::path state = dir.path() / "state";
-  fs::create_directory(state);
-  ASSERT_EQ(::chown(state.c_str(), kNobody, kNobody), 0);
+  const fs::path state = nobody_state_dir(dir);
   const fs::path pending = state / "pending_selftest.json";
   const std::string kept = json{{"self_tests", {planted_self_test("2026-01-02T03:04:05Z")}}}.dump();
   std::ofstream(pending) << kept;
   fs::permissions(pending, fs::perms(0600));
-  DaemonConfig config;
-  config.args = {"--device", "sim:rate=75"};
-  config.state_dir = state;
-  config.command_prefix = kAsNobody;
-  DaemonProcess daemon(config);
+  DaemonProcess daemon(nobody_on_sim(state));
   daemon.start();
   ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
   const std::string why = "cannot read " + pending.string() + ": Permission denied";
