@@ -13,6 +13,7 @@
 #include <gtest/gtest.h>
 
 #include "magcal/input/regular_file.hpp"
+#include "path_kinds.hpp"
 #include "temp_dir.hpp"
 #include "text_files.hpp"
 
@@ -37,14 +38,8 @@ struct OpenCase {
 
 TEST(RegularFile, OpensOnlyARegularFileAndSaysWhyNot) {
   TempDir dir("magcal-regular-file");
-  const fs::path file = dir.path() / "file.txt";
-  write_text(file, "twelve bytes");
-  const fs::path fifo = dir.path() / "fifo";
-  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
-  const fs::path loop = dir.path() / "loop";
-  fs::create_symlink(loop, loop);
-  const fs::path link = dir.path() / "link";
-  fs::create_symlink(file, link);
+  const PathKinds kinds(dir.path());
+  const fs::path &file = kinds.file, &link = kinds.link, &fifo = kinds.fifo, &loop = kinds.loop;
   const std::vector<OpenCase> cases = {
       {"a regular file", file, OpenStatus::opened, 0, S_IFREG},
       {"a symlink to one (followed)", link, OpenStatus::opened, 0, S_IFREG},
