@@ -474,7 +474,7 @@ void stop_pty_sim(const SimOnPty& sim, const fs::path& scratch) {
   finish(sim.pid, scratch, 30s);
 }
 
-// The review's rig: a good sensor self-tested, unplugged, and a sensor with a stuck axis
+// A sensor swap at the bench: a good sensor self-tested, unplugged, and a sensor with a stuck axis
 // plugged in behind the same adapter path. The session started then is of the stuck one: it
 // must not hold the good one's pass, and /device says why the pending test was not taken.
 TEST(DeviceApi, APendingSelfTestIsNotTakenByASessionAfterAnUnplugAndReplug) {
