@@ -50,9 +50,11 @@ void SampleFileReader::feed_general(std::string_view line, std::size_t line_numb
   std::string_view trimmed = without_timestamp(trim(line));
   if (trimmed.empty()) return;
   if (take_own_form(trimmed, line_number)) return;
-  trimmed = detect_semicolons(trimmed);
+  // The tag first: a line read past for its tag ("Status: ok; 50 Hz") says nothing of the
+  // data's separator.
   const Record record = take_record_tag(trimmed);
   if (record == Record::ignored) return;
+  trimmed = detect_semicolons(trimmed);
   const bool motioncal_raw = record == Record::motioncal_raw;
   split_fields(trimmed, fields_);
   if (motioncal_raw && !has_motioncal_fields(line_number)) return;
