@@ -16,24 +16,24 @@
 
 namespace magcal::input::detail {
 
-// Feeds a reader line by line from a source read into one buffer of kMaxLineBytes: a line is
-// handed on as a view into the buffer, an unfinished one moved to the front before the next
-// read. Nothing grows with the input. `read_some(into, room)` returns the bytes it put there, 0
-// at the end, and throws SampleFileError on a read error.
+// Feeds a reader line by line from a source read into one buffer of a line of kMaxLineBytes and
+// its newline: a line is handed on as a view into the buffer, an unfinished one moved to the
+// front before the next read. Nothing grows with the input. `read_some(into, room)` returns the
+// bytes it put there, 0 at the end, and throws SampleFileError on a read error.
 class LineStream {
  public:
   explicit LineStream(SampleFileReader& reader)
       // kLineSlackBytes after the last byte a line can hold: parse_plain_line reads there.
       // Not zeroed as a whole (256 KiB, a memset and 64 page faults for a file of a few
       // lines): run() zeroes the slack after each read's bytes, the only unwritten bytes read.
-      : reader_(reader), buffer_(new char[kMaxLineBytes + kLineSlackBytes]) {}
+      : reader_(reader), buffer_(new char[kBufferBytes + kLineSlackBytes]) {}
 
   template <typename ReadSome>
   void run(ReadSome&& read_some) {
     std::size_t held = 0;  // bytes of an unfinished line at the front of the buffer
     bool bom_checked = false;
     while (true) {
-      const std::size_t got = read_some(buffer_.get() + held, kMaxLineBytes - held);
+      const std::size_t got = read_some(buffer_.get() + held, kBufferBytes - held);
       std::memset(buffer_.get() + held + got, 0, kLineSlackBytes);
       const bool at_end = got == 0;
       std::string_view data(buffer_.get(), held + got);
@@ -43,6 +43,7 @@ class LineStream {
           continue;
         }
         bom_checked = true;
+        refuse_other_encodings(data);
         // A UTF-8 byte order mark (spreadsheet CSV exports write one) would glue onto the
         // first name.
         if (data.substr(0, 3) == "\xEF\xBB\xBF") data.remove_prefix(3);
@@ -59,7 +60,7 @@ class LineStream {
         if (!rest.empty()) line(rest);
         return;
       }
-      if (rest.size() == kMaxLineBytes) {  // no newline in a whole buffer
+      if (rest.size() > kMaxLineBytes) {  // no newline in a whole buffer
         too_long();
         rest = {};
       }
@@ -98,6 +99,23 @@ class LineStream {
                            true);
   }
 
+  // Text that is not the reader's (UTF-8 or ASCII), told by its first bytes: read as lines, its
+  // NULs or compressed bytes would be called a binary capture of the bridge, and the advice for
+  // one leads nowhere.
+  static void refuse_other_encodings(std::string_view start) {
+    if (start.starts_with("\xFF\xFE") || start.starts_with("\xFE\xFF")) {
+      throw SampleFileError(1,
+                            "line 1: the file is UTF-16 text (it starts with a UTF-16 byte order "
+                            "mark); save it as UTF-8 (iconv -f UTF-16 -t UTF-8)");
+    }
+    if (start.starts_with("\x1F\x8B")) {  // gzip's magic bytes (RFC 1952, 2.3.1)
+      throw SampleFileError(1,
+                            "line 1: the data is gzip-compressed (it starts with gzip's magic "
+                            "bytes); give the file a name ending .gz, or decompress it first "
+                            "(zcat)");
+    }
+  }
+
   // A full buffer without a newline: malformed, or skipped up to its newline with skip_bad.
   void too_long() {
     if (discarding_) return;
@@ -105,6 +123,9 @@ class LineStream {
                                                 " bytes, not a sample line");
     discarding_ = true;
   }
+
+  // A longest line and its newline: a line of kMaxLineBytes is read, a longer one refused.
+  static constexpr std::size_t kBufferBytes = kMaxLineBytes + 1;
 
   SampleFileReader& reader_;
   std::unique_ptr<char[]> buffer_;

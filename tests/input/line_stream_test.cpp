@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -156,6 +157,53 @@ TEST(LineStream, ALineTooLongToHoldIsMalformedAndSkipBadReadsOnAfterIt) {
     ADD_FAILURE() << "no error";
   } catch (const SampleFileError& error) {
     EXPECT_EQ(error.line(), 2u);
+  }
+}
+
+TEST(LineStream, ALineOfTheLongestLengthIsReadAndOneByteMoreIsNot) {
+  const auto padded = [](std::size_t bytes) { return "1 2 3" + std::string(bytes - 5, ' '); };
+  for (const std::string& last : {std::string("\n"), std::string()}) {
+    SCOPED_TRACE(last.empty() ? "the last line, no newline" : "a line and its newline");
+    const SampleFile longest = read_sample_text("4 5 6\n" + padded(kMaxLineBytes) + last, {});
+    ASSERT_EQ(longest.samples.size(), 2u);
+    EXPECT_EQ(longest.samples[1], Eigen::Vector3d(1, 2, 3));
+    EXPECT_THROW(read_sample_text("4 5 6\n" + padded(kMaxLineBytes + 1) + last, {}),
+                 SampleFileError);
+  }
+}
+
+// Each named on line 1 by its first bytes, through every source, and not read as lines.
+TEST(LineStream, Utf16TextAndGzipDataAreRefusedByTheirFirstBytes) {
+  const TempDir dir("magcal-input");
+  struct Case {
+    const char* legend;
+    std::string start;
+    const char* message;
+  };
+  const std::vector<Case> cases = {
+      {"UTF-16 little-endian", "\xFF\xFE", "line 1: the file is UTF-16 text"},
+      {"UTF-16 big-endian", "\xFE\xFF", "line 1: the file is UTF-16 text"},
+      {"gzip", "\x1F\x8B\x08", "line 1: the data is gzip-compressed"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.legend);
+    const std::string text = c.start + "1 2 3\n4 5 6\n";
+    const fs::path path = dir.path() / "samples.txt";
+    write_text(path, text);
+    std::istringstream stream(text);
+    for (const auto& read : std::vector<std::function<SampleFile()>>{
+             [&] { return read_sample_text(text, {}); },
+             [&] { return read_sample_file(stream, {}); },
+             [&] { return read_sample_path(path.string(), {}); }}) {
+      try {
+        read();
+        ADD_FAILURE() << "read as text";
+      } catch (const SampleFileError& error) {
+        EXPECT_EQ(error.line(), 1u);
+        EXPECT_TRUE(std::string(error.what()).starts_with(c.message)) << error.what();
+        EXPECT_FALSE(error.binary_capture());
+      }
+    }
   }
 }
 

@@ -160,7 +160,10 @@ class SampleFileError : public std::runtime_error {
 //   the bridge (SampleFileError::binary_capture).
 // - An unknown column name or a bad column spec is an error even with skip_bad (line 0, or the
 //   header's line), listing the header's names.
-// - A line longer than kMaxLineBytes is malformed (the reader holds one buffer of that size).
+// - A line longer than kMaxLineBytes is malformed (the reader holds one buffer of that size and
+//   a newline).
+// - UTF-16 text (its byte order mark) and gzip data in a file not named .gz are refused on line
+//   1, saying how to convert them.
 //
 // Every form streams: the bytes pass through one buffer of kMaxLineBytes, each line is parsed
 // in place where it lies, and only the samples are kept.
