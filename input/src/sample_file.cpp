@@ -8,6 +8,7 @@
 #include <cstring>
 #include <string>
 #include <string_view>
+#include <system_error>
 
 #include <fcntl.h>
 #include <sys/stat.h>
@@ -34,14 +35,31 @@ SampleFile read_sample_text(std::string_view all, const SampleFileOptions& optio
   return reader.finish();
 }
 
+namespace {
+
+// One read of at most `room` bytes of `in`. A stream buffer's own error (stdin's read(2) on a
+// directory) comes with its reason: with badbit in exceptions(), istream rethrows what the
+// buffer threw rather than only setting badbit.
+std::size_t read_some_of(std::istream& in, char* into, std::size_t room) {
+  const std::ios::iostate mask = in.exceptions();
+  try {
+    in.exceptions(std::ios::badbit);
+    in.read(into, static_cast<std::streamsize>(room));
+  } catch (const std::ios::failure&) {  // badbit set, nothing thrown beneath
+    throw SampleFileError(0, "read error");
+  } catch (const std::system_error& error) {
+    throw SampleFileError(0, "read error: " + error.code().message());
+  }
+  in.exceptions(mask);
+  return static_cast<std::size_t>(in.gcount());
+}
+
+}  // namespace
+
 SampleFile read_sample_file(std::istream& in, const SampleFileOptions& options) {
   SampleFileReader reader(options);
   LineStream lines(reader);
-  lines.run([&in](char* into, std::size_t room) {
-    in.read(into, static_cast<std::streamsize>(room));
-    if (in.bad()) throw SampleFileError(0, "read error");
-    return static_cast<std::size_t>(in.gcount());
-  });
+  lines.run([&in](char* into, std::size_t room) { return read_some_of(in, into, room); });
   return reader.finish();
 }
 

@@ -847,11 +847,32 @@ TEST_F(FitCommand, AStdinThatCannotBeReadIsAReadErrorForFitAndVerify) {
   const fs::path result = write_file("result.json", fit_file.out);
   const RunResult fit = run({"-"}, dir_);
   EXPECT_EQ(fit.exit_status, 2) << fit.err;
-  EXPECT_EQ(fit.err, "magcal fit: stdin: read error\n");
+  EXPECT_EQ(fit.err, "magcal fit: stdin: read error: Is a directory\n");
   const RunResult verify = run_tool("verify", {"--calibration", result.string(), "-"}, dir_);
   EXPECT_EQ(verify.exit_status, 2) << verify.err;
-  EXPECT_EQ(verify.err, "magcal verify: stdin: read error\n");
+  EXPECT_EQ(verify.err, "magcal verify: stdin: read error: Is a directory\n");
   EXPECT_EQ(verify.out, "");
+}
+
+// Gzip on stdin and UTF-16 text hold NULs and bytes no text has: the advice for a binary capture
+// of the bridge (decode it first) would lead nowhere. Each is named, with what to do.
+TEST_F(FitCommand, GzipOnStdinAndUtf16TextAreNamedNotTakenForABridgeCapture) {
+  const fs::path gz = dir_ / "samples.gz";
+  magcal::testing::write_gzip(gz, slurp(kBazhin));
+  const RunResult piped = run({"-"}, gz);
+  EXPECT_EQ(piped.exit_status, 2) << piped.err;
+  EXPECT_NE(piped.err.find("stdin: line 1: the data is gzip-compressed"), std::string::npos)
+      << piped.err;
+  EXPECT_EQ(piped.err.find("decode"), std::string::npos) << piped.err;
+  const RunResult named = run({gz.string()});  // the same bytes under a .gz name are read
+  EXPECT_EQ(named.exit_status, 0) << named.err;
+
+  std::string utf16 = "\xFF\xFE";  // little-endian, as Windows' editors write it
+  for (const char c : slurp(kBazhin)) utf16 += std::string{c, '\0'};
+  const RunResult wide = run({write_file("wide.csv", utf16).string()});
+  EXPECT_EQ(wide.exit_status, 2) << wide.err;
+  EXPECT_NE(wide.err.find("line 1: the file is UTF-16 text"), std::string::npos) << wide.err;
+  EXPECT_EQ(wide.err.find("decode"), std::string::npos) << wide.err;
 }
 
 TEST_F(FitCommand, SameInputSameOutput) {
