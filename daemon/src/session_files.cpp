@@ -25,6 +25,7 @@ void rewrite_samples(const StateDir& state_dir, const SyncJob& job, SessionFiles
   }
   f.files_ready = true;
   f.log_units = job.units;
+  outcome.file_samples = view.size();
   if (job.relabel) {  // no damage: not a rewrite /status reports
     log::info("storage: " + file.full().string() + " of session " + job.session_id +
               " now headed in " + job.units + ", the unit of its first samples");
@@ -71,6 +72,8 @@ SyncOutcome write_session_files(const StateDir& state_dir, const SyncJob& job, S
   if (f.files_ready && !job.bytes.empty()) {
     if (auto error = f.log.write_synced(job.bytes, outcome.written))
       outcome.errors.push_back(*error);
+    const auto end = job.bytes.begin() + static_cast<std::ptrdiff_t>(outcome.written);
+    outcome.written_samples = static_cast<std::size_t>(std::count(job.bytes.begin(), end, '\n'));
   }
   // Checked after each write: a deleted file takes writes without an error, and loses them.
   if (f.files_ready && f.log.is_open() && f.log.unlinked()) {

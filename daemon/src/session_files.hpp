@@ -22,7 +22,9 @@ struct SessionFiles {
   bool files_ready = false;  // directory, session.json and samples.csv exist
   std::string log_units;     // the unit samples.csv's header names
   storage::SampleLog log;    // its fd only; the bytes are the store's
-  bool log_broken = false;   // gave up writing samples.csv (disk broken too long)
+  // Gave up writing samples.csv (disk broken too long). Set by the store under its lock as
+  // well, so it reads it there too (the refusal of a short file says why it is short).
+  bool log_broken = false;
   bool log_deleted = false;  // samples.csv was found deleted while open: rewrite it from memory
 };
 
@@ -42,8 +44,11 @@ struct SyncJob {
 
 // How a job's writing went.
 struct SyncOutcome {
-  bool session_saved = false;  // session.json was written
-  std::size_t written = 0;     // bytes of the job's `bytes` that reached samples.csv
+  bool session_saved = false;       // session.json was written
+  std::size_t written = 0;          // bytes of the job's `bytes` that reached samples.csv
+  std::size_t written_samples = 0;  // ... and the sample lines they end
+  // samples.csv was written anew holding this many samples (the count starts again there).
+  std::optional<std::size_t> file_samples;
   // samples.csv turned out deleted while open: the next pass rewrites it.
   bool deleted_found = false;
   std::vector<std::string> errors;     // storage failures, for /status and the log

@@ -38,6 +38,11 @@ struct SessionStore::Stored : Session {
   // take a result.json or verification.json, which a crash would otherwise leave in a
   // directory without a session.json.
   bool session_on_disk = false;
+  // The sample lines the writer knows reached samples.csv (a loaded session: all it recorded).
+  // Fewer than sample_count while a disk error keeps the rest unwritten, or for good once the
+  // writer gave up on the file; `unwritten_why` is the error that kept the last ones out.
+  std::uint64_t samples_on_disk = 0;
+  std::string unwritten_why;
   // Under write_mutex_: the writer's side, samples.csv's fd, whose bytes are `pending`.
   SessionFiles files;
 };
@@ -179,6 +184,11 @@ std::optional<SyncJob> SessionStore::take_sync_job_locked(Stored& s) {
 void SessionStore::record_sync_job_locked(Stored& s, const SyncJob& job,
                                           const SyncOutcome& outcome) {
   if (outcome.session_saved) s.saved_version = std::max(s.saved_version, job.version);
+  if (outcome.file_samples) s.samples_on_disk = *outcome.file_samples;
+  s.samples_on_disk += outcome.written_samples;
+  // The last error is the samples' write, or what kept samples.csv from being opened.
+  if (outcome.written < job.bytes.size() && !outcome.errors.empty())
+    s.unwritten_why = outcome.errors.back();
   // Unwritten bytes go back in front of what arrived meanwhile: the file never gets a hole.
   if (outcome.written < job.bytes.size()) s.pending.insert(0, job.bytes, outcome.written);
   if (s.pending.size() > kMaxPendingBytes) {
@@ -370,19 +380,47 @@ std::optional<SessionStore::SampleExtent> SessionStore::sample_extent() {
 
 namespace {
 
+// What the writer knows of an older session's samples.csv, taken under the store's lock.
+struct WrittenSamples {
+  std::uint64_t recorded = 0;  // the samples the session recorded (session.json's count)
+  std::uint64_t on_disk = 0;   // ... of them the writer put in the file
+  bool given_up = false;       // the writer gave up on the file: the rest never reach it
+  std::string why;             // the error that kept the rest out
+};
+
+WrittenSamples written_of(const SessionFiles& files, std::uint64_t recorded, std::uint64_t on_disk,
+                          const std::string& why) {
+  return {recorded, std::min(on_disk, recorded), files.log_broken,
+          why.empty() ? std::string("a storage error") : why};
+}
+
 // Why an older session's samples.csv, read as `loaded` (`samples` of them), cannot stand for the
-// session that recorded `recorded`; nullopt when it can.
+// session as `written` says it was recorded; nullopt when it can.
 std::optional<std::string> samples_unavailable(const fs::path& file,
                                                const storage::LoadedSamples& loaded,
-                                               std::size_t samples, std::uint64_t recorded) {
+                                               std::size_t samples, const WrittenSamples& written) {
   if (loaded.error) return loaded.error;
   if (!loaded.exists) return file.string() + " is missing";
+  const std::uint64_t recorded = written.recorded;
   if (samples >= recorded) return std::nullopt;
-  // A cut or edited file: verifying or exporting part of a session would pass for the whole.
-  return file.string() + " holds " + std::to_string(samples) + " of the " +
-         std::to_string(recorded) + " samples the session recorded" +
-         (loaded.bad_lines > 0 ? " (" + std::to_string(loaded.bad_lines) + " malformed lines)"
-                               : std::string());
+  // Verifying or exporting part of a session would pass for the whole.
+  std::string why = file.string() + " holds " + std::to_string(samples) + " of the " +
+                    std::to_string(recorded) + " samples the session recorded";
+  const std::string malformed =
+      loaded.bad_lines > 0 ? " (" + std::to_string(loaded.bad_lines) + " malformed lines)" : "";
+  if (written.on_disk == recorded) return why + malformed;  // all written: cut or edited since
+  // A disk error kept some out: the file is as the writer left it, not cut.
+  const std::string unwritten =
+      written.given_up
+          ? " were never written (magcald gave up on the file after: " + written.why + ")"
+          : " are not written yet (" + written.why +
+                "; magcald writes them once the disk takes them)";
+  if (samples >= written.on_disk)
+    return why + ": the other " + std::to_string(recorded - samples) + unwritten +
+           "; see /status storage";
+  return why + malformed + ", fewer than the " + std::to_string(written.on_disk) +
+         " written to it (cut or edited since), and the other " +
+         std::to_string(recorded - written.on_disk) + unwritten + "; see /status storage";
 }
 
 }  // namespace
@@ -390,7 +428,7 @@ std::optional<std::string> samples_unavailable(const fs::path& file,
 std::variant<FitSnapshot, std::string> SessionStore::session_samples(const std::string& id) {
   fs::path file;
   FitSnapshot snapshot;
-  std::uint64_t recorded = 0;  // the count session.json keeps (0 for sessions that kept none)
+  WrittenSamples written;  // recorded: 0 for sessions that kept no count
   {
     std::lock_guard lock(mutex_);
     const Stored* s = find_locked(id);
@@ -401,11 +439,11 @@ std::variant<FitSnapshot, std::string> SessionStore::session_samples(const std::
       return snapshot;
     }
     file = state_dir_.session_file(s->id, StateDir::kSamplesFile).full();
-    recorded = s->sample_count;
+    written = written_of(s->files, s->sample_count, s->samples_on_disk, s->unwritten_why);
   }
   // An older session is on disk only; reading it must not hold up the I/O thread or /status.
   storage::LoadedSamples loaded = storage::read_samples_csv(file);
-  if (auto why = samples_unavailable(file, loaded, loaded.samples.size(), recorded))
+  if (auto why = samples_unavailable(file, loaded, loaded.samples.size(), written))
     return std::move(*why);
   snapshot.samples = std::move(loaded.samples);
   return snapshot;
@@ -415,7 +453,7 @@ std::variant<SessionStore::SamplesFile, std::string> SessionStore::session_sampl
     const std::string& id) {
   fs::path path;
   SamplesFile found;
-  std::uint64_t recorded = 0;
+  WrittenSamples written;
   {
     std::lock_guard lock(mutex_);
     const Stored* s = find_locked(id);
@@ -423,14 +461,14 @@ std::variant<SessionStore::SamplesFile, std::string> SessionStore::session_sampl
     found = SamplesFile{id, s->chip, s->units, chip_source_of(*s), 0, nullptr};
     if (s == current_locked()) return found;
     path = state_dir_.session_file(s->id, StateDir::kSamplesFile).full();
-    recorded = s->sample_count;
+    written = written_of(s->files, s->sample_count, s->samples_on_disk, s->unwritten_why);
   }
   // Counted as read_samples_csv loads it, so the check refuses what session_samples refuses.
   auto reader = std::make_shared<storage::SamplesReader>(path);
   storage::LoadedSamples counted = storage::read_samples(*reader, [](const Eigen::Vector3d&) {});
   const std::size_t samples = counted.sample_count;
   if (!counted.error && reader->is_open() && !reader->rewind()) counted.error = reader->error();
-  if (auto why = samples_unavailable(path, counted, samples, recorded)) return std::move(*why);
+  if (auto why = samples_unavailable(path, counted, samples, written)) return std::move(*why);
   found.samples = samples;
   found.file = std::move(reader);
   return found;
@@ -719,6 +757,7 @@ void SessionStore::load() {
     std::lock_guard lock(mutex_);
     for (auto& entry : loaded.sessions) {
       auto s = std::make_unique<Stored>(std::move(entry.session));
+      s->samples_on_disk = s->sample_count;  // what the loader read, or session.json's count
       // sync() below rewrites a recovered session's session.json, unless a file of it could
       // not be read: what was read of it is not the session.
       if (entry.recovered && !entry.keep_files) changed_locked(*s);

@@ -197,6 +197,68 @@ TEST_F(StorageFaults, FullDiskMidCollectionIsReportedAndEverythingIsWrittenWhenS
   EXPECT_TRUE(daemon->running());
 }
 
+// A full disk keeps a session's last samples out of its samples.csv, and the next session
+// starts before space returns. Its samples (download, verify) are refused as before, 409, but
+// saying that the rest are not written yet and why, not as a cut file; once the disk takes
+// them they are written and served whole.
+TEST_F(StorageFaults, AnOlderSessionsSamplesKeptOutByAFullDiskAreSaidToBeUnwrittenNotCut) {
+  ASSERT_NO_FATAL_FAILURE(mount_tmpfs("256k"));
+  start_daemon();
+  std::string first;
+  ASSERT_NO_FATAL_FAILURE(start_session(first));
+  const fs::path samples_file = session_path(first) / "samples.csv";
+  Bridge bridge(67);
+  bridge.send(pty, 300);
+  ASSERT_TRUE(
+      wait_until([&] { return parse_samples_csv(read_text(samples_file)).size() == 300; }, 5s));
+
+  fill(state / "filler");
+  bridge.send(pty, 200);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 500; }, 5s));
+  ASSERT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == false; }, 10s))
+      << daemon->status()["storage"].dump();
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  std::string second;
+  ASSERT_NO_FATAL_FAILURE(start_session(second));  // the disk is still full
+
+  const std::string verify = json{{"calibration", first}, {"session", first}}.dump();
+  for (const auto& reply :
+       {daemon->get("/sessions/" + first + "/samples"), daemon->post("/verify", verify)}) {
+    EXPECT_EQ(reply.status, 409) << reply.body;
+    const json body = reply.json();
+    ASSERT_TRUE(body.is_object()) << reply.body;
+    EXPECT_EQ(body["error"]["code"], "SAMPLES_UNAVAILABLE");
+    const std::string message = body["error"]["message"];
+    // The rows on disk: the 300 before the disk filled, and what fitted in its last page.
+    const std::string holds = samples_file.string() + " holds ";
+    const std::size_t at = message.find(holds);
+    ASSERT_NE(at, std::string::npos) << message;
+    const std::size_t on_disk = std::stoul(message.substr(at + holds.size()));
+    EXPECT_GE(on_disk, 300u) << message;
+    EXPECT_LT(on_disk, 500u) << message;
+    EXPECT_NE(message.find(" of the 500 samples the session recorded: the other " +
+                           std::to_string(500 - on_disk) +
+                           " are not written yet (cannot write samples: No space left on "
+                           "device; magcald writes them once the disk takes them); see "
+                           "/status storage"),
+              std::string::npos)
+        << message;
+    EXPECT_EQ(message.find("cut or edited"), std::string::npos) << message;
+  }
+
+  // Space returns: the older session's samples are written, and served whole.
+  fs::remove(state / "filler");
+  ASSERT_TRUE(wait_until([&] { return daemon->status()["storage"]["ok"] == true; }, 10s))
+      << daemon->status()["storage"].dump() << "\n"
+      << daemon->log_text();
+  const auto whole = daemon->get("/sessions/" + first + "/samples");
+  ASSERT_EQ(whole.status, 200) << whole.body.substr(0, 300);
+  EXPECT_EQ(parse_samples_csv(whole.body), bridge.sent());
+  EXPECT_EQ(daemon->post("/verify", verify).status, 200);
+  EXPECT_TRUE(daemon->running());
+}
+
 TEST_F(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable) {
   ASSERT_NO_FATAL_FAILURE(mount_tmpfs("4m"));
   start_daemon();
