@@ -482,12 +482,19 @@ bool next_file_sample(storage::SamplesReader& file, Eigen::Vector3d& sample) {
   }
 }
 
-// Up to kFileSliceSamples of the `left` rows still to send, from `file` into `piece`. False,
-// logged, when the file no longer holds them: the reply is then cut (no final chunk), never
-// shorter.
+// Up to kFileSliceSamples (or, sent as the file holds them, kFileSliceBytes) of the `left` rows
+// still to send, from `found`'s file into `piece`. False, logged, when the file no longer holds
+// them: the reply is then cut (no final chunk), never shorter.
 constexpr std::size_t kFileSliceSamples = 8192;
-bool file_rows(storage::SamplesReader& file, std::size_t& left, std::string& piece,
+constexpr std::size_t kFileSliceBytes = std::size_t{256} << 10;
+bool file_rows(SessionStore::SamplesFile& found, std::size_t& left, std::string& piece,
                const std::string& path) {
+  storage::SamplesReader& file = *found.file;
+  const auto unsent = [&](const std::string& why) {
+    log::warning("GET " + path + " cut short with " + std::to_string(left) +
+                 " of its samples unsent: " + file.error().value_or(why));
+    return false;
+  };
   if (left == 0) {  // the final chunk is next: only if every row came from one version
     if (const auto why = file.changed()) {
       log::warning("GET " + path + " cut short at its end: " + *why);
@@ -495,15 +502,21 @@ bool file_rows(storage::SamplesReader& file, std::size_t& left, std::string& pie
     }
     return true;
   }
+  if (auto& rows = found.rows) {
+    // Checked line by line before the reply, and unchanged since unless changed() says so at
+    // the end: its bytes are its rows, in pieces that may end inside a line.
+    const std::size_t size = std::min(rows->end - rows->begin, kFileSliceBytes);
+    if (size == 0 || !file.read_at(rows->begin, size, piece))
+      return unsent("its samples.csv is shorter than when it was checked");
+    rows->begin += size;
+    const auto lines = static_cast<std::size_t>(std::count(piece.begin(), piece.end(), '\n'));
+    left -= std::min(left, lines);
+    return true;
+  }
   piece.reserve(std::min(left, kFileSliceSamples) * 24);
   Eigen::Vector3d sample;
   for (std::size_t made = 0; left > 0 && made < kFileSliceSamples; ++made, --left) {
-    if (!next_file_sample(file, sample)) {
-      log::warning("GET " + path + " cut short with " + std::to_string(left) +
-                   " of its samples unsent: " +
-                   file.error().value_or("its samples.csv changed while it was sent"));
-      return false;
-    }
+    if (!next_file_sample(file, sample)) return unsent("its samples.csv changed while it was sent");
     storage::append_sample_line(piece, sample);
   }
   return true;
@@ -530,13 +543,14 @@ Reply DaemonService::memory_samples(std::size_t from, const std::string& path) {
   constexpr std::size_t kSliceSamples = 8192;
   reply.stream = [this, id = extent->session_id, next = std::min(from, end), end, path,
                   header = std::move(header),
-                  file = std::shared_ptr<storage::SamplesReader>()](std::string& piece) mutable {
+                  file = std::optional<SessionStore::SamplesFile>()](std::string& piece) mutable {
     piece.clear();
     if (!header.empty()) {
       piece.swap(header);  // the header goes alone, so an empty range is the header only
       return true;
     }
-    if (next >= end) return true;  // empty: the body is complete
+    // Empty: the body is complete; from a file, once file_rows found it unchanged.
+    if (next >= end && !file) return true;
     if (!file) {
       const auto slice = store_.copy_samples(next, std::min(next + kSliceSamples, end));
       if (slice && slice->session_id == id && !slice->samples.empty()) {
@@ -559,29 +573,29 @@ Reply DaemonService::memory_samples(std::size_t from, const std::string& path) {
   return reply;
 }
 
-std::shared_ptr<storage::SamplesReader> DaemonService::rest_from_file(const std::string& id,
-                                                                      std::size_t next,
-                                                                      std::size_t end,
-                                                                      const std::string& path) {
-  const auto cut = [&](const std::string& why) {
+std::optional<SessionStore::SamplesFile> DaemonService::rest_from_file(const std::string& id,
+                                                                       std::size_t next,
+                                                                       std::size_t end,
+                                                                       const std::string& path) {
+  const auto cut = [&](const std::string& why) -> std::optional<SessionStore::SamplesFile> {
     log::warning("GET " + path + " cut short with " + std::to_string(end - next) +
                  " of its samples unsent: session '" + id + "' is no longer the newest and " + why);
-    return nullptr;
+    return std::nullopt;
   };
-  auto checked = store_.session_samples_file(id);
+  auto checked = store_.session_samples_file(id, next, end);
   if (const auto* why = std::get_if<std::string>(&checked)) return cut(*why);
   SessionStore::SamplesFile& found = std::get<SessionStore::SamplesFile>(checked);
   if (!found.file) return cut("its samples in memory changed");
   if (found.samples < end)
     return cut("its samples.csv holds " + std::to_string(found.samples) + " of the " +
                std::to_string(end) + " samples announced");
-  Eigen::Vector3d sample;
-  for (std::size_t skipped = 0; skipped < next; ++skipped)
+  Eigen::Vector3d sample;  // the rows to parse again start at the file's first
+  for (std::size_t skipped = 0; !found.rows && skipped < next; ++skipped)
     if (!next_file_sample(*found.file, sample))
       return cut(found.file->error().value_or("its samples.csv changed while it was read"));
   log::info("GET " + path + ": session '" + id + "' is no longer the newest; its samples from " +
             std::to_string(next) + " on are sent from its samples.csv");
-  return std::move(found.file);
+  return found;
 }
 
 Reply DaemonService::session_samples(const std::string& id) {
@@ -602,18 +616,20 @@ Reply DaemonService::session_samples(const std::string& id) {
   reply.headers = {{"X-Magcal-Session", id},
                    {"X-Magcal-Samples-Next", std::to_string(found.samples)}};
   // The file was read through before the first byte, so a cut one is refused with 409; the
-  // rows are its second pass, read and formatted a slice at a time, so a reply holds one slice
-  // whatever the file's length. A file that no longer holds them (cut, rewritten in place)
+  // rows are then the bytes that check parsed, read a slice at a time, so a reply holds one
+  // slice whatever the file's length. A file that no longer holds them (cut, rewritten in place)
   // cuts the reply short: the client sees no final chunk, never a shorter CSV.
-  reply.stream = [file = std::move(found.file), left = found.samples,
-                  header = samples_reply_header(found.chip, found.chip_source, found.units),
+  // Taken before `found` moves: a lambda's captures are made in no set order.
+  std::string header = samples_reply_header(found.chip, found.chip_source, found.units);
+  const std::size_t rows = found.samples;
+  reply.stream = [left = rows, header = std::move(header), found = std::move(found),
                   path](std::string& piece) mutable {
     piece.clear();
     if (!header.empty()) {
       piece.swap(header);
       return true;
     }
-    return file_rows(*file, left, piece, path);  // an empty piece, once every row is out, ends it
+    return file_rows(found, left, piece, path);  // an empty piece, once every row is out, ends it
   };
   return reply;
 }

@@ -73,10 +73,10 @@ class DaemonService final : public web::Service {
   // The current session's rows [from, …) as /samples sends them; `path` names the route in the
   // log. A session that stops being the newest mid-reply goes on from its samples.csv.
   web::Reply memory_samples(std::size_t from, const std::string& path);
-  // Session `id`'s samples.csv, read up to row `next`, for the rows [next, end) memory_samples
-  // could not take from memory; null, logged, when the file does not hold them all.
-  std::shared_ptr<storage::SamplesReader> rest_from_file(const std::string& id, std::size_t next,
-                                                         std::size_t end, const std::string& path);
+  // Session `id`'s samples.csv, checked and placed at row `next`, for the rows [next, end)
+  // memory_samples could not take from memory; nullopt, logged, when the file lacks some.
+  std::optional<SessionStore::SamplesFile> rest_from_file(const std::string& id, std::size_t next,
+                                                          std::size_t end, const std::string& path);
   // A /fit body's model, form and field into `options`, its units into `units` (400 if bad).
   std::optional<web::Reply> fit_request(const nlohmann::json& body, fit::FitOptions& options,
                                         std::optional<Unit>& units) const;

@@ -111,6 +111,7 @@ SamplesReader::Line SamplesReader::next(Eigen::Vector3d& sample) {
     if (newline != nullptr) {
       const std::size_t length = static_cast<std::size_t>(newline - begin);
       begin_ += length + 1;
+      line_begin_ = complete_bytes_;
       complete_bytes_ += skipped + length + 1;
       const bool first = std::exchange(first_line_, false);
       if (skipped > 0) return Line::bad;
@@ -143,7 +144,25 @@ bool SamplesReader::rewind() {
   at_eof_ = false;
   first_line_ = true;
   complete_bytes_ = 0;
+  line_begin_ = 0;
   return true;
+}
+
+bool SamplesReader::read_at(std::size_t offset, std::size_t size, std::string& out) {
+  if (fd_ < 0) return false;
+  const std::size_t start = out.size();
+  out.resize(start + size);
+  std::size_t done = 0;
+  while (done < size) {
+    const ssize_t got =
+        ::pread(fd_, out.data() + start + done, size - done, static_cast<off_t>(offset + done));
+    if (got < 0 && errno == EINTR) continue;
+    if (got < 0) error_ = "cannot read " + path_.string() + ": " + std::strerror(errno);
+    if (got <= 0) break;
+    done += static_cast<std::size_t>(got);
+  }
+  out.resize(start + done);
+  return done == size;
 }
 
 std::optional<std::string> SamplesReader::changed() const {

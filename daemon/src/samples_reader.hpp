@@ -1,7 +1,7 @@
 // samples.csv read a block at a time: one line judged per call, so reading a file of millions
 // of samples holds one block (64 KiB), whatever its length. read_samples_csv collects its samples
-// with it; GET /sessions/{id}/samples checks an older session's file with it, then streams the
-// same open file through a second pass.
+// with it; GET /sessions/{id}/samples checks an older session's file with it, noting where its
+// rows lie, then sends those bytes of the same open file as they are (read_at), unparsed.
 #pragma once
 
 #include <sys/stat.h>
@@ -44,6 +44,11 @@ class SamplesReader {
   Line next(Eigen::Vector3d& sample);
   // Bytes of the file up to the end of the last complete line next() returned.
   std::size_t complete_bytes() const { return complete_bytes_; }
+  // Where that line begins in the file.
+  std::size_t line_begin() const { return line_begin_; }
+  // Appends the file's bytes [offset, offset + size) to `out` (pread: where next() reads is
+  // untouched). False when the file now ends before them (cut) or a read fails (error()).
+  bool read_at(std::size_t offset, std::size_t size, std::string& out);
   // Back to the first line of the same open file, for a second pass: a file renamed over the
   // path since is not read, a file cut or rewritten in place is.
   bool rewind();
@@ -67,6 +72,7 @@ class SamplesReader {
   bool at_eof_ = false;
   bool first_line_ = true;
   std::size_t complete_bytes_ = 0;
+  std::size_t line_begin_ = 0;
   struct stat opened_ {};  // fstat() at the open
 };
 

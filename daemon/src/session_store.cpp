@@ -450,7 +450,7 @@ std::variant<FitSnapshot, std::string> SessionStore::session_samples(const std::
 }
 
 std::variant<SessionStore::SamplesFile, std::string> SessionStore::session_samples_file(
-    const std::string& id) {
+    const std::string& id, std::size_t from, std::size_t to) {
   fs::path path;
   SamplesFile found;
   WrittenSamples written;
@@ -458,19 +458,30 @@ std::variant<SessionStore::SamplesFile, std::string> SessionStore::session_sampl
     std::lock_guard lock(mutex_);
     const Stored* s = find_locked(id);
     if (s == nullptr) return "no session '" + id + "'";
-    found = SamplesFile{id, s->chip, s->units, chip_source_of(*s), 0, nullptr};
+    found = SamplesFile{id, s->chip, s->units, chip_source_of(*s), 0, nullptr, std::nullopt};
     if (s == current_locked()) return found;
     path = state_dir_.session_file(s->id, StateDir::kSamplesFile).full();
     written = written_of(s->files, s->sample_count, s->samples_on_disk, s->unwritten_why);
   }
   // Counted as read_samples_csv loads it, so the check refuses what session_samples refuses.
   auto reader = std::make_shared<storage::SamplesReader>(path);
-  storage::LoadedSamples counted = storage::read_samples(*reader, [](const Eigen::Vector3d&) {});
+  SamplesFile::Bytes rows;
+  std::size_t seen = 0;
+  storage::LoadedSamples counted = storage::read_samples(*reader, [&](const Eigen::Vector3d&) {
+    if (seen == from) rows.begin = reader->line_begin();
+    if (seen < to) rows.end = reader->complete_bytes();
+    ++seen;
+  });
   const std::size_t samples = counted.sample_count;
-  if (!counted.error && reader->is_open() && !reader->rewind()) counted.error = reader->error();
+  if (from >= std::min(to, samples)) rows.begin = rows.end;
+  // Only a malformed line among the rows makes the reply parse them again, to leave it out.
+  const bool rows_whole = counted.bad_lines == 0;
+  if (!counted.error && !rows_whole && reader->is_open() && !reader->rewind())
+    counted.error = reader->error();
   if (auto why = samples_unavailable(path, counted, samples, written)) return std::move(*why);
   found.samples = samples;
   found.file = std::move(reader);
+  if (rows_whole) found.rows = rows;
   return found;
 }
 

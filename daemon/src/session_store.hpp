@@ -145,16 +145,26 @@ class SessionStore {
   // samples.csv (outside the lock). Else why not: an unknown id, or a file that is missing,
   // unreadable or holds fewer samples than the session recorded.
   std::variant<FitSnapshot, std::string> session_samples(const std::string& id);
-  // Session `id`'s samples.csv to be streamed (GET /sessions/{id}/samples): read through once
-  // and refused as session_samples refuses it, then rewound, so a reply holds one block of the
-  // file whatever its length. `file` is null for the current session: it is served from memory.
+  // Session `id`'s samples.csv to be streamed (GET /sessions/{id}/samples): read through once,
+  // the only parse of it, and refused as session_samples refuses it; a reply then sends the
+  // bytes the check found its rows in, a block at a time, whatever the file's length. `file` is
+  // null for the current session: it is served from memory.
   struct SamplesFile {
     std::string session_id, chip, units;  // as FitSnapshot's
     ChipSource chip_source = ChipSource::unrecorded;
     std::size_t samples = 0;  // the samples the check counted: the rows the stream sends
     std::shared_ptr<storage::SamplesReader> file;
+    // Where in `file` its rows [from, to) (session_samples_file's, clamped) lie, every line
+    // among them a sample the check parsed: sent as they are. Nullopt for a file with malformed
+    // lines: `file` is rewound and its rows are parsed again as sent, the bad ones left out.
+    struct Bytes {
+      std::size_t begin = 0, end = 0;
+    };
+    std::optional<Bytes> rows;
   };
-  std::variant<SamplesFile, std::string> session_samples_file(const std::string& id);
+  std::variant<SamplesFile, std::string> session_samples_file(const std::string& id,
+                                                              std::size_t from = 0,
+                                                              std::size_t to = SIZE_MAX);
   // Fits and verifications stored after `since_seq` (a result_seq) or, when `since_time` is
   // given, made after that ISO 8601 UTC time, oldest first, at most `limit` of them; see GET
   // /results. Each session has its latest fit and its latest verification.

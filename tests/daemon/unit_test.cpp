@@ -371,6 +371,33 @@ TEST(Storage, SamplesReaderJudgesLinesAcrossBlocksAndRereadsTheFile) {
   EXPECT_EQ(directory.error(), "cannot read " + dir.path().string() + ": not a regular file");
 }
 
+// Where each line begins, so a check can note where a file's rows lie, and those bytes read
+// back as they are (pread), wherever next() is, and short when the file ends before them.
+TEST(Storage, SamplesReaderSaysWhereEachLineBeginsAndReadsBytesWhereverItIs) {
+  const TempDir dir("magcald-unit");
+  const fs::path file = dir.path() / "samples.csv";
+  const std::string text = "x_uT,y_uT,z_uT\n1,2,3\nbad\n4.5,6,7e-3\n8,9";
+  write_text(file, text);
+  using Line = storage::SamplesReader::Line;
+  storage::SamplesReader reader(file);
+  Eigen::Vector3d sample;
+  const std::size_t starts[] = {0, 15, 21, 25};
+  const Line lines[] = {Line::header, Line::sample, Line::bad, Line::sample};
+  for (int i = 0; i < 4; ++i) {
+    ASSERT_EQ(reader.next(sample), lines[i]) << i;
+    EXPECT_EQ(reader.line_begin(), starts[i]) << i;
+  }
+  EXPECT_EQ(reader.complete_bytes(), 36u);
+  std::string bytes = "kept ";
+  EXPECT_TRUE(reader.read_at(15, 21, bytes));
+  EXPECT_EQ(bytes, "kept 1,2,3\nbad\n4.5,6,7e-3\n");
+  EXPECT_EQ(reader.next(sample), Line::torn) << "where next() reads is untouched";
+  std::string past_end;
+  EXPECT_FALSE(reader.read_at(32, 10, past_end));
+  EXPECT_EQ(past_end, "e-3\n8,9") << "what the file still holds";
+  EXPECT_FALSE(reader.error());
+}
+
 // What the start-up log and /status say of a samples.csv that is no file, word for word.
 TEST(Storage, SamplesReaderNamesWhatIsNoFile) {
   const TempDir dir("magcald-unit");

@@ -188,6 +188,23 @@ TEST(OlderSessionSamples, AreServedAsTheirFileHoldsThemInBoundedMemory) {
       << edited.body;
 }
 
+// A file with a malformed line among all of the session's rows is served (the check counted
+// them all), but not as its bytes: its rows are parsed again as they are sent, the bad line
+// left out, and the reply is the rows of the file without it.
+TEST(OlderSessionSamples, AFileWithAMalformedLineBesideAllItsRowsIsSentWithoutThatLine) {
+  TempDir state("magcal-older-samples-malformed");
+  const auto file = write_two_sessions(state.path(), 20'000);
+  const std::string text = read_text(file);
+  const std::size_t row = text.find('\n', text.size() / 2) + 1;
+  write_text(file, text.substr(0, row) + "not,a,sample\n" + text.substr(row));
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+  const auto reply = daemon->get("/sessions/20261201-120000-1/samples");
+  ASSERT_EQ(reply.status, 200) << reply.body.substr(0, 300);
+  EXPECT_TRUE(reply.body == "# chip: hmc5883l\n" + text) << "the rows without the malformed line";
+  EXPECT_EQ(header_of(reply, "X-Magcal-Samples-Next"), "20000");
+}
+
 // The file is read again while the reply is sent: cut meanwhile, the reply ends without its
 // final chunk (the client sees a transfer cut short), never as a shorter CSV that looks whole.
 TEST(OlderSessionSamples, AFileCutWhileItIsSentEndsTheReplyWithoutItsFinalChunk) {
