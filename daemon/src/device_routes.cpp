@@ -109,11 +109,10 @@ void DeviceRoutes::read_file_locked(SelfTests& tests, const std::filesystem::pat
   }
   const bool valid = list.has_value();
   if (!valid || skipped > 0) {
-    // StateDir::load set a file damaged by then aside (listed in /status); one damaged since,
-    // or with an entry that is no self-test, is not written over either, kept for a person.
-    const auto moved = storage::set_aside(file);
+    // StateDir::load set a file damaged by then aside; one damaged since, or with an entry
+    // that is no self-test, is not written over either, kept for a person.
     log::warning("state dir: " + file.string() + " is damaged; set aside as " +
-                 (moved ? moved->string() : std::string("(rename failed)")) +
+                 store_.set_aside(file) +
                  (valid ? ", its other self-tests are loaded" : ", its self-tests are not loaded"));
   }
   for (json& test : tests.list) merged.push_back(std::move(test));

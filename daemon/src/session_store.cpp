@@ -682,6 +682,14 @@ void SessionStore::forget_unreadable(const std::string& why) {
   std::erase(unreadable_, why);
 }
 
+std::string SessionStore::set_aside(const std::filesystem::path& file) {
+  const auto moved = storage::set_aside(file);  // not under mutex_: it renames and fsyncs
+  std::lock_guard lock(mutex_);
+  // As StateDir::load lists them: the old name when the rename failed.
+  set_aside_.push_back(moved ? moved->string() : file.string());
+  return moved ? moved->string() : std::string("(rename failed)");
+}
+
 json SessionStore::storage_json_locked() const {
   json skipped = json::array();
   for (const auto& [name, reason] : skipped_)

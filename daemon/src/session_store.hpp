@@ -209,6 +209,9 @@ class SessionStore {
   // in storage.unreadable with those load left in place, until forget_unreadable(why).
   void note_unreadable(const std::string& why);
   void forget_unreadable(const std::string& why);
+  // Renames a damaged state file found after load to *.corrupt-* and lists it in
+  // storage.set_aside (and files_set_aside) with those load set aside; returns the name to log.
+  std::string set_aside(const std::filesystem::path& file);
   // /status's store part, {state, session, storage, latest_result}, from one look at the store
   // (one lock), so `state` and `session.state` always agree.
   nlohmann::json status_json();

@@ -389,6 +389,43 @@ TEST(DeviceApi, ADamagedPendingSelftestJsonIsSetAsideAndListedInStatus) {
   EXPECT_EQ(read_json(pending)["self_tests"], json::array({test.json()}));
 }
 
+// A pending_selftest.json that parses but holds an entry that is no self-test passes start-up's
+// check; the device routes set it aside when they read it, and /status and /metrics list and
+// count it as every file set aside, its bytes kept for a person.
+TEST(DeviceApi, APendingSelftestJsonWithAnEntryThatIsNoSelfTestIsListedAndCountedWhenSetAside) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  const auto test = daemon->post("/selftest");
+  ASSERT_EQ(test.status, 200) << test.body;
+  daemon->send_signal(SIGTERM);
+  ASSERT_TRUE(daemon->wait_exit(30s));
+  const fs::path pending = daemon->state_dir() / "pending_selftest.json";
+  const std::string hostile =
+      json{{"self_tests", json::array({test.json(), {{"x", 1}}})}}.dump(2) + "\n";
+  std::ofstream(pending, std::ios::trunc) << hostile;
+
+  daemon->start();
+  ASSERT_TRUE(daemon->wait_healthy(30s)) << daemon->log_text();
+  const auto status = daemon->get("/status");
+  ASSERT_EQ(status.status, 200) << status.body;
+  const json set_aside = status.json()["storage"]["set_aside"];
+  ASSERT_EQ(set_aside.size(), 1u) << status.body;
+  const std::string aside = set_aside[0];
+  EXPECT_EQ(aside.rfind(pending.string() + ".corrupt-", 0), 0u) << aside;
+  EXPECT_EQ(read_text(aside), hostile);
+  EXPECT_NE(daemon->log_text().find(pending.string() + " is damaged; set aside as " + aside +
+                                    ", its other self-tests are loaded"),
+            std::string::npos)
+      << daemon->log_text();
+  const auto metrics = daemon->get("/metrics");
+  EXPECT_NE(metrics.body.find("\nmagcal_files_set_aside_total 1\n"), std::string::npos)
+      << metrics.body;
+  // The good entry is loaded (read back at start: not taken) and written anew without the other.
+  const json kept = daemon->get("/device").json()["pending_self_tests"];
+  ASSERT_EQ(kept.size(), 1u) << kept.dump();
+  EXPECT_EQ(kept[0]["at"], test.json()["at"]);
+  EXPECT_EQ(read_json(pending)["self_tests"].size(), 1u);
+}
+
 // A self-test run before the first session is the device's pending self-test: shown by
 // /device, and taken by the next session started on the same bridge.
 TEST(DeviceApi, ASelfTestBeforeAnySessionIsPendingUntilTheNextSessionTakesIt) {
