@@ -6,6 +6,7 @@
 #include <cerrno>
 #include <cstdio>
 #include <cstdlib>
+#include <string_view>
 
 #include "magcal/input/small_file.hpp"
 
@@ -24,8 +25,31 @@ const char* const kServiceAdvice =
     "uid to own the file, takes the token as a credential instead: LoadCredential= in the unit, "
     "token-credential in magcald.conf";
 
+// The byte-order marks an editor may put at the start of a text file ("UTF-8 with BOM", or
+// Windows Notepad's "Unicode"): bytes no token has, though an editor shows none of them.
+struct ByteOrderMark {
+  std::string_view bytes;
+  const char* encoding;
+};
+constexpr ByteOrderMark kByteOrderMarks[] = {
+    {"\xEF\xBB\xBF", "UTF-8"},
+    {"\xFF\xFE", "UTF-16 little-endian"},
+    {"\xFE\xFF", "UTF-16 big-endian"},
+};
+
 bool is_space(char c) {
   return c == ' ' || c == '\t' || c == '\r' || c == '\v' || c == '\f';
+}
+
+// "0xEF 0xBB 0xBF": bytes as a message names them.
+std::string hex_bytes(std::string_view bytes) {
+  std::string text;
+  for (const char c : bytes) {
+    char hex[8];
+    std::snprintf(hex, sizeof hex, "0x%02X", static_cast<unsigned>(static_cast<unsigned char>(c)));
+    text += (text.empty() ? "" : " ") + std::string(hex);
+  }
+  return text;
 }
 
 std::string octal_mode(mode_t mode) {
@@ -48,6 +72,15 @@ TokenFile accept(const SmallFileRead& file, const std::string& what, bool warn_r
     return result;
   }
   const std::string& text = file.text;
+  for (const ByteOrderMark& mark : kByteOrderMarks) {
+    if (text.starts_with(mark.bytes)) {
+      result.error = what + " starts with a " + mark.encoding + " byte-order mark (" +
+                     hex_bytes(mark.bytes) +
+                     "), which an editor does not show but would be sent as part of the token; "
+                     "save the file without it (UTF-8 without BOM, or plain ASCII)";
+      return result;
+    }
+  }
   std::string line = text.substr(0, text.find('\n'));
   std::size_t begin = 0;
   while (begin < line.size() && is_space(line[begin])) ++begin;
@@ -58,12 +91,21 @@ TokenFile accept(const SmallFileRead& file, const std::string& what, bool warn_r
     result.error = what + " has no token on its first line";
     return result;
   }
-  for (const char c : line) {
-    const auto byte = static_cast<unsigned char>(c);
+  for (std::size_t i = 0; i < line.size(); ++i) {
+    const auto byte = static_cast<unsigned char>(line[i]);
     if (byte < 0x21 || byte == 0x7f) {
       result.error = what +
                      ": the token contains a space or control character, which no HTTP "
                      "Authorization header can carry intact";
+      return result;
+    }
+    // Clients send a header's non-ASCII bytes as they please (UTF-8, Latin-1, refused), so
+    // such a token matches from one client and not from the next.
+    if (byte >= 0x80) {
+      result.error = what + ": byte " + std::to_string(begin + i + 1) + " of the first line is " +
+                     hex_bytes(line.substr(i, 1)) +
+                     ", not ASCII, which HTTP clients do not send alike (as UTF-8, as Latin-1, "
+                     "not at all); use ASCII letters, digits and punctuation only";
       return result;
     }
   }

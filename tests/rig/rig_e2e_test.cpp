@@ -1315,20 +1315,23 @@ TEST_F(Rig, MagcalRunVerifyFailsAFieldMismatchEvenWithoutLimits) {
 }
 
 // The client reads a token file by magcald's rules: a Windows line end is trimmed, a file group
-// or others may write is refused. Run as an unprivileged user: root would read any file.
+// or others may write is refused, so is one with a byte-order mark. Run as an unprivileged user:
+// root would read any file.
 TEST_F(Rig, MagcalRunReadsTheTokenFileAsMagcaldDoes) {
   const fs::path shared = dir_.path() / "nobody";
   fs::create_directory(shared);
   fs::permissions(dir_.path(), fs::perms(0755));
   fs::permissions(shared, fs::perms(0755));
-  const auto token_file = [&](const std::string& name, mode_t mode) {
+  const auto token_file = [&](const std::string& name, mode_t mode,
+                              const std::string& text = "s3cr3t-token\r\n") {
     const fs::path path = shared / name;
-    write_text(path, "s3cr3t-token\r\n");
+    write_text(path, text);
     EXPECT_EQ(::chown(path.c_str(), kNobody, kNobody), 0);
     EXPECT_EQ(::chmod(path.c_str(), mode), 0);
     return path;
   };
   const fs::path good = token_file("token", 0600), writable = token_file("token-620", 0620);
+  const fs::path marked = token_file("token-bom", 0600, "\xEF\xBB\xBFs3cr3t-token\r\n");
   DaemonConfig c;
   c.args = {"--device",        "sim:rate=500,seed=45", "--config",
             config().string(), "--token-file",         good.string()};
@@ -1350,6 +1353,12 @@ TEST_F(Rig, MagcalRunReadsTheTokenFileAsMagcaldDoes) {
   EXPECT_EQ(refused.exit_code, 2) << refused.err;
   EXPECT_NE(refused.err.find("writable by group or others (mode 0620)"), std::string::npos)
       << refused.err;
+  const auto bom = as_nobody(marked);
+  EXPECT_EQ(bom.exit_code, 2) << bom.err;
+  EXPECT_NE(bom.err.find("token file " + marked.string() + " starts with a UTF-8 byte-order mark"),
+            std::string::npos)
+      << bom.err;
+  EXPECT_NE(bom.err.find("save the file without it"), std::string::npos) << bom.err;
   EXPECT_EQ(daemon.get("/sessions").json()["sessions"].size(), 1u);  // the refused one sent none
 }
 

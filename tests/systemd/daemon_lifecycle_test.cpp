@@ -15,6 +15,8 @@
 
 #include <filesystem>
 #include <fstream>
+#include <string>
+#include <string_view>
 
 #include "daemon_harness.hpp"
 #include "process_run.hpp"
@@ -22,6 +24,7 @@
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
+using namespace std::string_view_literals;
 using namespace magcal::testing;  // the harness of tests/support
 using nlohmann::json;
 
@@ -311,7 +314,7 @@ TEST(Lifecycle, SighupAppliesTheLimitsAndTheHookAndNamesEveryChangedKeyThatTakes
 TEST(Lifecycle, ATokenFileIsTrimmedRefusedWhenOthersMayWriteItAndWarnedWhenTheyMayRead) {
   NobodyDir nobody;
   struct Case {
-    const char* text;
+    std::string_view text;  // NULs included
     mode_t mode;
     bool starts;
     const char* log;  // what the log must say
@@ -325,10 +328,17 @@ TEST(Lifecycle, ATokenFileIsTrimmedRefusedWhenOthersMayWriteItAndWarnedWhenTheyM
       {"spaced-token\n", 0640, true, "token-credential in magcald.conf"},
       {"   \n", 0600, false, "no token"},
       {"two words\n", 0600, false, "space or control character"},
+      // Bytes an editor shows as nothing, or as a letter a client may send another way.
+      {"\xEF\xBB\xBFspaced-token\n", 0600, false,
+       " starts with a UTF-8 byte-order mark (0xEF 0xBB 0xBF), which an editor does not show"},
+      {"  spaced-t\xC3\xB6ken\n", 0600, false, ": byte 11 of the first line is 0xC3, not ASCII"},
+      // Notepad's "Unicode": every ASCII letter followed by a NUL.
+      {"\xFF\xFEs\0p\0a\0c\0e\0d\0\n\0"sv, 0600, false,
+       " starts with a UTF-16 little-endian byte-order mark (0xFF 0xFE)"},
   };
   for (const Case& c : cases) {
-    SCOPED_TRACE(std::string("token file '") + c.text + "' mode " + std::to_string(c.mode));
-    const fs::path token = nobody.token_file(c.text, c.mode);
+    SCOPED_TRACE("token file '" + std::string(c.text) + "' mode " + std::to_string(c.mode));
+    const fs::path token = nobody.token_file(std::string(c.text), c.mode);
     DaemonConfig config;
     config.state_dir = nobody.state;
     config.command_prefix = kAsNobody;

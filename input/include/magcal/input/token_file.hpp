@@ -2,8 +2,9 @@
 // file others may write is refused (anyone who can write it can choose the token), one others
 // may read is used with a warning. Whitespace around the token is trimmed at both ends, since an
 // editor's stray space (or a Windows line end) would otherwise make a token no client can ever
-// send. magcald reads its token with it, and so do its clients (`magcal run --token-file`), so a
-// file one side takes the other takes too.
+// send. The token is ASCII: a byte-order mark or another byte >= 0x80 is refused, as clients
+// send such bytes in a header each their own way. magcald reads its token with it, and so do its
+// clients (`magcal run --token-file`), so a file one side takes the other takes too.
 //
 // A service whose user is made up when it starts (systemd's DynamicUser=, as magcald's packaged
 // unit runs) cannot own a file ahead of time, and a root-only file is one it cannot open: such a
