@@ -6,6 +6,7 @@
 import { api } from './api.js';
 import { acceptanceBadge, acceptanceChecks } from './acceptance.js';
 import { $, escapeHtml } from './format.js';
+import { stopReasonWords } from './stop_reasons.js';
 
 const NEWEST_ROWS = 20;
 
@@ -71,7 +72,7 @@ function render(sessions) {
         `<a class="download" href="/sessions/${id}/result" data-format="${f}" data-session="${id}">${f === 'json' ? 'JSON' : f === 'c' ? 'C' : f === 'ardupilot' ? 'ArduPilot' : 'PX4'}</a>`).join(' ')
       : 'no result';
     return `<tr data-session="${id}"><td>${id}${s.label ? ` <span class="muted">${escapeHtml(s.label)}</span>` : ''}</td>` +
-           `<td>${escapeHtml(s.state)}${s.stop_reason ? ` (${escapeHtml(s.stop_reason)})` : ''}</td>` +
+           `<td>${escapeHtml(s.state)}${s.stop_reason ? `: ${escapeHtml(stopReasonWords(s.stop_reason))}` : ''}</td>` +
            `<td><span data-col="samples">${samplesText(s)}</span> <a class="download" href="/sessions/${id}/samples" data-format="samples" data-session="${id}">CSV</a></td>` +
            `<td data-col="coverage">${coverageText(s)}</td><td>${acceptance(s)}</td><td>${links}</td></tr>`;
   }).join('');

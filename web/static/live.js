@@ -6,6 +6,7 @@
 // this session's own replaces it (result.js decides which calibration the plots use).
 import { $, escapeHtml, fmt, fmtPm, fromMicrotesla, setText, unitName } from './format.js';
 import { afterFit } from './guide.js';
+import { stopReasonWords } from './stop_reasons.js';
 
 let live = null;  // the status's live_fit when it belongs to the session shown
 
@@ -63,12 +64,12 @@ export function onStatus(status, situation = {}) {
 // What to do once the session stopped (stopReason: the session's, may be null; fitted: its own
 // result, whose verdict then says what to do).
 function afterStop(stopReason, fitted) {
-  const why = stopReason ? ` (${stopReason})` : '';
+  const why = stopReason ? `: ${stopReasonWords(stopReason)}` : '';
   if (fitted) {
     const { what, next } = afterFit(fitted.result);
-    return `Session stopped${why} and fitted: ${what}. This was its last live fit. ${next}`;
+    return `Session stopped${why}. Fitted: ${what}. This was its last live fit. ${next}`;
   }
-  return `Session stopped${why}: this was its last live fit. Fit to calibrate it, or Start a new session.`;
+  return `Session stopped${why}. This was its last live fit: Fit to calibrate it, or Start a new session.`;
 }
 
 function render(collecting, { stopReason, gone, fitted }) {

@@ -1,6 +1,7 @@
 // The coverage map: which directions of the sphere the session has seen.
 import { $, setText } from './format.js';
 import { prepare } from './canvas.js';
+import { stopReasonWords } from './stop_reasons.js';
 
 const BANDS = 10;    // coverage: bands of equal height in z (equal area, Archimedes)...
 const SECTORS = 10;  // ...each split into sectors of longitude; same rule as fit.hpp
@@ -48,20 +49,19 @@ const SOURCES = {
   estimate: 'estimate from the raw directions (until the first live fit)',
 };
 
-// A stopped session shown by its estimate gets no live fit any more: why, by its stop reason.
-const STOPPED_ESTIMATE = {
-  daemon_restart: 'estimate from the raw directions: a live fit is not kept across a restart of ' +
-                      'magcald; Fit the session for the fit\'s coverage',
-  chip_changed: 'estimate from the raw directions: the session stopped when another chip was ' +
-                    'plugged in, before its first live fit; Fit it for the fit\'s coverage',
-  other: 'estimate from the raw directions: the session stopped before its first live fit; Fit ' +
-             'it for the fit\'s coverage',
-};
+// Why a stopped session shown by its estimate has no live fit: after a restart of magcald
+// because none is kept (it may have had one), else because it stopped before the first, said
+// with the stop reason's words (stop_reasons.js).
+const NOT_KEPT_ACROSS_RESTART = 'estimate from the raw directions: a live fit is not kept across ' +
+                                'a restart of magcald; Fit the session for the fit\'s coverage';
 
 // The words under the map for what it shows (session: /status session, may be null).
 function sourceText(source, session) {
   if (source !== 'estimate' || !session || session.state === 'collecting') return SOURCES[source] || '';
-  return STOPPED_ESTIMATE[session.stop_reason] || STOPPED_ESTIMATE.other;
+  if (session.stop_reason === 'daemon_restart') return NOT_KEPT_ACROSS_RESTART;
+  const why = session.stop_reason ? ` (${stopReasonWords(session.stop_reason)})` : '';
+  return `estimate from the raw directions: the session stopped${why} before its first live fit; ` +
+         'Fit it for the fit\'s coverage';
 }
 
 // coverage {fraction, regions_total, regions_hit, hit}; source: result, live or estimate;

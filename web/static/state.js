@@ -3,6 +3,7 @@
 // look live: every live figure is marked stale (greyed, data-stale), the device is unknown, the
 // banner says since when, and the buttons are disabled.
 import { $, clockTime, escapeHtml, setText, unitName, unitSpellings } from './format.js';
+import { stopReasonWords } from './stop_reasons.js';
 
 export function wireCounters() {
   $('counters').parentElement.addEventListener('toggle', () => renderCounters(lastCounters));
@@ -16,7 +17,7 @@ export function renderStatus(status) {
   setText('session-id', session ? `${session.id}${session.label ? ` (${session.label})` : ''}` : '—');
   setText('samples', session ? String(session.samples) : '—');
   setText('rate', session && typeof session.rate_hz === 'number' ? session.rate_hz.toFixed(1) : '—');
-  setText('stop-reason', session && session.stop_reason ? session.stop_reason : '—');
+  setText('stop-reason', session && session.stop_reason ? stopReasonWords(session.stop_reason) : '—');
   renderCounters(status.counters || {});
   renderUnitChoice(status.units);
 }
