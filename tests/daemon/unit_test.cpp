@@ -20,6 +20,7 @@
 #include <fstream>
 #include <future>
 #include <optional>
+#include <regex>
 #include <set>
 #include <sstream>
 #include <thread>
@@ -734,6 +735,31 @@ TEST(SessionNames, ApiMdListsEveryStopReasonAndStateOfTheTables) {
   EXPECT_EQ(magcal::testing::sketch_alternatives(session, "state"), states);
   for (const auto& row : kStopReasonNames)
     EXPECT_EQ(parse_stop_reason(to_string(row.value)), row.value) << row.name;
+}
+
+// The page says every stop reason the daemon can send in words (web/static/stop_reasons.js):
+// its table has a key for each name of kStopReasonNames and none other, with words that are
+// not the code again.
+TEST(SessionNames, ThePageHasWordsForEveryStopReasonOfTheTable) {
+  const std::string page = read_text(MAGCAL_PAGE_STOP_REASONS);
+  const std::string open = "export const STOP_REASONS = {\n";
+  const auto begin = page.find(open);
+  ASSERT_NE(begin, std::string::npos) << "no STOP_REASONS table in " << MAGCAL_PAGE_STOP_REASONS;
+  const auto end = page.find("\n};", begin);
+  ASSERT_NE(end, std::string::npos);
+  std::istringstream table(page.substr(begin + open.size(), end - begin - open.size()));
+  // One entry a line: `  code: 'words',`.
+  const std::regex entry(R"(^  ([a-z_]+): '([^']+)',$)");
+  std::set<std::string> page_codes;
+  for (std::string line; std::getline(table, line);) {
+    std::smatch match;
+    ASSERT_TRUE(std::regex_match(line, match, entry)) << "not one entry a line: " << line;
+    EXPECT_NE(match[2].str(), match[1].str()) << "words, not the code";
+    EXPECT_TRUE(page_codes.insert(match[1].str()).second) << match[1] << " twice";
+  }
+  std::set<std::string> daemon_codes;
+  for (const auto& row : kStopReasonNames) daemon_codes.insert(row.name);
+  EXPECT_EQ(page_codes, daemon_codes);
 }
 
 TEST(StateDir, ASessionDirWithNeitherSessionJsonNorSamplesIsSkippedSayingSo) {
