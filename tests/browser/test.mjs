@@ -28,6 +28,8 @@
 // one run with no session is said to be pending until a session takes it; a 503 of a stopping
 // daemon is not called "not connected"; a simulated rate the chip lacks is said to be simulated;
 // axe in the light and the dark scheme.
+// Part 9 (a bridge swapped for another chip's): the status line, the history and the live card
+// say why the session stopped in words, and so does the map for a session without a live fit.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
@@ -1427,6 +1429,91 @@ async function partRestart(context) {
   await page.close();
 }
 
+// ------------------------------------------------------------------ part 9: stop reasons
+
+// Stop reasons in words: an HMC5883L bridge's pty swapped for a QMC5883L one behind the path
+// magcald opens (a symlink, as udev's by-id link) stops the session collecting across the swap
+// with chip_changed; the status line, the session's history row and the live card say why in
+// the page's words (web/static/stop_reasons.js), never the code. A session cut by its sample
+// limit before its first live fit is said so under the map too. A code the page has no words
+// for shows as itself.
+async function partReasons(context) {
+  const linkDir = fs.mkdtempSync(path.join(os.tmpdir(), 'magcal-browser-bridge-'));
+  cleanups.push(() => fs.rmSync(linkDir, { recursive: true, force: true }));
+  const link = path.join(linkDir, 'bridge');
+  const plugIn = (ptyPath) => {  // replaced in one rename, so magcald never finds no link
+    fs.rmSync(`${link}.new`, { force: true });
+    fs.symlinkSync(ptyPath, `${link}.new`);
+    fs.renameSync(`${link}.new`, link);
+  };
+  const hmc = await spawnPtySim(['--rate', '160']);
+  plugIn(hmc.ptyPath);
+  const { base } = await startDaemon('reasons', ['--reconnect-max', '0.2'], null, '', link);
+  const page = await context.newPage();
+  const problems = watchPage(page, 'reasons');
+  await page.goto(`${base}/`);
+  await waitFor('the HMC5883L bridge connected', async () => (await data(page, '#device', 'connected')) === 'true', 20000);
+  const words = await page.evaluate(async () => (await import('/static/stop_reasons.js')).STOP_REASONS);
+  await page.click('#start');
+  // The live card speaks of a stopped session only when it had a live fit.
+  await waitFor('a live fit', async () => (await data(page, '#live-card', 'state')) !== 'none', 30000);
+  const id = (await apiJson(base, '/status')).session.id;
+  hmc.sim.kill('SIGKILL');
+  const qmc = await spawnPtySim(['--rate', '50', '--chip', 'qmc5883l']);
+  plugIn(qmc.ptyPath);
+  await waitFor('the session to stop', async () => (await text(page, '#state')) === 'stopped', 30000);
+  const stopped = (await apiJson(base, '/status')).session;
+  check(stopped.id === id && stopped.stop_reason === 'chip_changed',
+        `reasons: the QMC5883L plugged in stopped the HMC5883L session (${stopped.stop_reason})`);
+  const row = (session) => page.locator(`#history tr[data-session="${session}"] td:nth-child(2)`);
+  const shown = async (session) => ({
+    status: await text(page, '#stop-reason'),
+    history: await row(session).count() ? await row(session).textContent() : '',
+    live: await text(page, '#live-ready'),
+    map: await text(page, '#coverage-source'),
+  });
+  const said = words.chip_changed;
+  let chip = {};
+  try {
+    await waitFor('the words on the page', async () => {
+      chip = await shown(id);
+      return chip.history.includes(said) && chip.live.includes(said);
+    }, 10000);
+  } catch (_) {
+    // reported by the check below, with what the page says
+  }
+  check(chip.status === said && chip.history === `stopped: ${said}` &&
+            chip.live.startsWith(`Session stopped: ${said}. This was its last live fit`) &&
+            !/chip_changed/.test(Object.values(chip).join(' ')),
+        `reasons: the status line, history and live card say "${said}"`, JSON.stringify(chip));
+  await checkAxe(page, 'stop reason in words');
+
+  // No live fit comes before 50 samples: a session cut at 30 is shown by its estimate.
+  const early = await apiPost(base, '/start', {}, { label: 'browser reasons early', max_samples: 30 });
+  await waitFor('the early session to stop', async () => (await apiJson(base, '/status')).session.state === 'stopped', 20000);
+  check((await apiJson(base, '/status')).session.stop_reason === 'max_samples', 'reasons: the early session stopped at max_samples');
+  let limit = {};
+  try {
+    await waitFor('the early session\'s words', async () => {
+      limit = await shown(early.id);
+      return limit.history.includes(words.max_samples) && limit.map.includes(words.max_samples);
+    }, 10000);
+  } catch (_) {
+    // reported by the check below, with what the page says
+  }
+  check(limit.status === words.max_samples && limit.history === `stopped: ${words.max_samples}` &&
+            limit.map.includes(`the session stopped (${words.max_samples}) before its first live fit`) &&
+            (await data(page, '#live-card', 'state')) === 'none' && !/max_samples/.test(Object.values(limit).join(' ')),
+        `reasons: a session cut by its limit says "${words.max_samples}", under the map too`, JSON.stringify(limit));
+  const chipRow = await row(id).textContent();
+  check(chipRow === `stopped: ${said}`, `reasons: the earlier session's row still says why it stopped ("${chipRow}")`);
+
+  const unknown = await page.evaluate(async () => (await import('/static/stop_reasons.js')).stopReasonWords('a_newer_reason'));
+  check(unknown === 'a_newer_reason', `reasons: a code the page has no words for shows as itself ("${unknown}")`);
+  check(problems.length === 0, 'reasons: no page errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+}
+
 // ------------------------------------------------------------------ part 2: with a token
 
 async function partToken(context) {
@@ -1485,7 +1572,8 @@ async function partToken(context) {
 
 // Every part in the order run; `--parts restart,guidance` runs those only (ctest runs all).
 const PARTS = { open: partOpen, restart: partRestart, guidance: partGuidance, gone: partDeviceGone,
-                units: partUnits, history: partHistory, device: partDevice, token: partToken };
+                units: partUnits, history: partHistory, device: partDevice, reasons: partReasons,
+                token: partToken };
 const partsIndex = process.argv.indexOf('--parts');
 const chosen = partsIndex < 0 ? Object.keys(PARTS) : process.argv[partsIndex + 1].split(',');
 
