@@ -67,7 +67,7 @@ function afterStop(stopReason, fitted) {
   const why = stopReason ? `: ${stopReasonWords(stopReason)}` : '';
   if (fitted) {
     const { what, next } = afterFit(fitted.result);
-    return `Session stopped${why}. Fitted: ${what}. This was its last live fit. ${next}`;
+    return `Session stopped${why}, then fitted: ${what}. This was its last live fit. ${next}`;
   }
   return `Session stopped${why}. This was its last live fit: Fit to calibrate it, or Start a new session.`;
 }
