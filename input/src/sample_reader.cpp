@@ -2,6 +2,7 @@
 // feed_general's steps in order, and the checks of the whole file at its end.
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <string>
 
 #include "column_names.hpp"
@@ -42,6 +43,30 @@ SampleFileReader::SampleFileReader(const SampleFileOptions& options, const Sampl
 }
 
 void SampleFileReader::feed_general(std::string_view line, std::size_t line_number) {
+  try {
+    take_general_line(line, line_number);
+  } catch (const SampleFileError& error) {
+    if (!semicolon_separated_ || error.line() != line_number) throw;
+    // Its fields were read with ';' and ',' replaced: say what the line is as written and why.
+    throw SampleFileError(line_number, error.what() + semicolon_note(line), error.binary_capture());
+  }
+  // A ';' line read past before the header or data (a title, "Fs;50,00") decides nothing.
+  if (semicolon_decided_line_ == line_number && header_line_ != line_number &&
+      first_data_line_ != line_number) {
+    semicolon_separated_ = false;
+    semicolon_decided_line_ = 0;
+  }
+}
+
+std::string SampleFileReader::semicolon_note(std::string_view line) const {
+  return "; as written " + in_quotes(trim(line)) +
+         ", in a file read with ';' between fields and decimal commas because line " +
+         std::to_string(semicolon_decided_line_) + ", " +
+         (semicolon_decided_line_ == header_line_ ? "its header" : "its first data line") +
+         ", holds ';'";
+}
+
+void SampleFileReader::take_general_line(std::string_view line, std::size_t line_number) {
   const std::string_view written = line;  // a ';' file's line before its commas are read
   if (semicolon_separated_) {
     line = with_semicolons_read(line);
@@ -54,7 +79,7 @@ void SampleFileReader::feed_general(std::string_view line, std::size_t line_numb
   // data's separator.
   const Record record = take_record_tag(trimmed);
   if (record == Record::ignored) return;
-  trimmed = detect_semicolons(trimmed);
+  trimmed = detect_semicolons(trimmed, line_number);
   const bool motioncal_raw = record == Record::motioncal_raw;
   split_fields(trimmed, fields_);
   if (motioncal_raw && !has_motioncal_fields(line_number)) return;
@@ -77,9 +102,11 @@ bool SampleFileReader::take_own_form(std::string_view trimmed, std::size_t line_
   return take_labelled_line(trimmed, line_number);
 }
 
-std::string_view SampleFileReader::detect_semicolons(std::string_view trimmed) {
+std::string_view SampleFileReader::detect_semicolons(std::string_view trimmed,
+                                                     std::size_t line_number) {
   if (!semicolon_separated_ && field_count_ == 0 && trimmed.find(';') != std::string_view::npos) {
-    semicolon_separated_ = true;
+    semicolon_separated_ = true;  // for now: kept only if this line is the header or data
+    semicolon_decided_line_ = line_number;
     return with_semicolons_read(trimmed);
   }
   return trimmed;
@@ -268,7 +295,17 @@ SampleFile SampleFileReader::finish() {
   return std::move(file_);
 }
 
+std::string_view SampleFileReader::as_written(std::string_view text) const {
+  const std::less_equal<const char*> at_or_before;
+  const char* read = semicolon_line_.data();
+  if (!semicolon_separated_ || !at_or_before(read, text.data()) ||
+      !at_or_before(text.data() + text.size(), read + semicolon_written_.size()))
+    return text;
+  return semicolon_written_.substr(static_cast<std::size_t>(text.data() - read), text.size());
+}
+
 std::string_view SampleFileReader::with_semicolons_read(std::string_view line) {
+  semicolon_written_ = line;
   semicolon_line_.assign(line);
   for (char& c : semicolon_line_) {
     if (c == ';') c = ' ';
@@ -328,7 +365,7 @@ bool SampleFileReader::parse_sample(Eigen::Vector3d& sample, std::string& proble
     }
     // The error path only: build the message.
     const std::string where = "field " + std::to_string(column + 1);
-    const std::string quoted_text = " " + in_quotes(text);
+    const std::string quoted_text = " " + in_quotes(as_written(text));
     switch (kind) {
       case NumberKind::non_finite:
         problem = where + quoted_text + " is not a finite number";

@@ -76,15 +76,26 @@ class SampleFileReader {
  private:
   // --- feed_general's steps (sample_reader.cpp), in the order it takes them ---
 
+  // The steps on one line; feed_general adds to an error in a ';' file what the line is.
+  void take_general_line(std::string_view line, std::size_t line_number);
+  // What an error of `line` in a ';' file adds: the line as written, and the line that made the
+  // file ';'-separated.
+  std::string semicolon_note(std::string_view line) const;
+  // Text of the line in semicolon_line_ as the file writes it (its ';' and ','), for a message;
+  // other text as it is.
+  std::string_view as_written(std::string_view text) const;
+
   // A line of a ';'-separated file as the usual rules read it: ';' a blank, ',' a decimal point.
   // Copied, with kLineSlackBytes after it for parse_plain_line.
   std::string_view with_semicolons_read(std::string_view line);
   // A whole line of its own form: a comment (perhaps "# chip:"), a JSON object, a labelled
   // sample. True when the line was taken.
   bool take_own_form(std::string_view trimmed, std::size_t line_number);
-  // A ';' before any data line: a spreadsheet's export, whose commas are decimal commas. The
-  // line as the rest of the steps read it.
-  std::string_view detect_semicolons(std::string_view trimmed);
+  // A ';' on the header or the first data line: a spreadsheet's export, whose commas are
+  // decimal commas. Decided for now on any ';' line before the data; feed_general takes the
+  // decision back when the line is read past (a title, a metadata pair). The line as the rest
+  // of the steps read it.
+  std::string_view detect_semicolons(std::string_view trimmed, std::size_t line_number);
   // What a record tag makes of the line: a MotionCal Raw: record (its tag removed from
   // `trimmed`), another tag (read past, counted), or no tag.
   enum class Record { untagged, motioncal_raw, ignored };
@@ -256,6 +267,8 @@ class SampleFileReader {
   std::size_t samples_before_labelled_ = 0;  // samples kept before the first labelled one
   bool semicolon_separated_ = false;         // fields separated by ';', commas decimal commas
   std::string semicolon_line_;               // the current line of such a file, as read
+  std::string_view semicolon_written_;       // the text semicolon_line_ was read from
+  std::size_t semicolon_decided_line_ = 0;   // the line whose ';' made the file so, or 0
 };
 
 }  // namespace magcal::input::detail

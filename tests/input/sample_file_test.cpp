@@ -527,6 +527,92 @@ TEST(SampleFile, ASemicolonSeparatedFileReadsItsCommasAsDecimalPoints) {
   EXPECT_EQ(logged.ignored_lines, 2u);
 }
 
+// The separator is decided on the header or the first data line: a ';' in a line read past
+// before them (a title, a metadata pair) decides nothing.
+TEST(SampleFile, TheHeaderOrTheFirstDataLineDecidesThatAFileIsSemicolonSeparated) {
+  struct DecideCase {
+    const char* legend;
+    const char* text;
+    std::vector<Eigen::Vector3d> samples;
+    std::size_t ignored_lines;
+    std::size_t header_names;  // 0: no header
+  };
+  const std::vector<DecideCase> cases = {
+      {"a title with ';' before a comma CSV",
+       "Logger v2; rate 50 Hz\nax,ay,az,mx,my,mz\n-0.5,0.25,1,1.5,2.5,3.5\n0,0,1,4,5,6\n",
+       {{1.5, 2.5, 3.5}, {4, 5, 6}},
+       1,
+       6},
+      {"a ';' metadata pair before comma data", "Fs;50,00\n1.5,2.5,3.5\n", {{1.5, 2.5, 3.5}}, 1, 0},
+      {"';' metadata pairs before a ';' header",
+       "Fs;50,00\nInitialization time;60\nmx;my;mz\n1,5;-2,25;3\n",
+       {{1.5, -2.25, 3}},
+       2,
+       3},
+      {"a ';' metadata pair before ';' data", "Fs;50,00\n1,5;2,5;3,5\n", {{1.5, 2.5, 3.5}}, 1, 0},
+      {"a comma header, ';' data", "mx,my,mz\n1,5;2,5;3,5\n", {{1.5, 2.5, 3.5}}, 0, 3},
+  };
+  for (const DecideCase& row : cases) {
+    SCOPED_TRACE(row.legend);
+    const SampleFile file = read(row.text);
+    EXPECT_EQ(file.samples, row.samples);
+    EXPECT_EQ(file.ignored_lines, row.ignored_lines);
+    EXPECT_EQ(file.header ? file.header->size() : 0U, row.header_names);
+  }
+}
+
+// A ';' file's fields are read with ',' as '.': an error quotes the line as the file writes it
+// and names the line that made the file a ';' one.
+TEST(SampleFile, AnErrorInASemicolonFileQuotesTheLineAsWrittenAndWhatMadeItSo) {
+  struct SemicolonBad {
+    const char* legend;
+    const char* text;
+    std::size_t line;
+    std::vector<std::string> parts;  // all in the message
+  };
+  const std::vector<SemicolonBad> cases = {
+      {"a field that is no number, header decided",
+       "mx;my;mz\n1,5;2,5;3,5\n1,5;x,5;3\n",
+       3,
+       {"line 3: field 2 'x,5' is not a number", "as written '1,5;x,5;3'",
+        "because line 1, its header, holds ';'"}},
+      {"too few fields, the first data line decided",
+       "Fs;50,00\n1,5;2,5;3,5\n1,5;2,5\n",
+       3,
+       {"line 3: too few fields (2)", "as written '1,5;2,5'",
+        "because line 2, its first data line, holds ';'"}},
+      {"the line that decides is the bad one",
+       "Logger; v2; rate 50 Hz\n1;2;3\n",
+       1,
+       {"'Logger' is not a number", "as written 'Logger; v2; rate 50 Hz'",
+        "because line 1, its first data line, holds ';'"}},
+      {"another field count, past the fast path",
+       "1,5;2,5;3,5\n1;2;3\n1;2;3;4,25\n",
+       3,
+       {"line 3: 4 fields where the data lines have 3", "as written '1;2;3;4,25'",
+        "because line 1, its first data line"}},
+  };
+  for (const SemicolonBad& row : cases) {
+    SCOPED_TRACE(row.legend);
+    try {
+      read(row.text);
+      ADD_FAILURE() << "no error";
+    } catch (const SampleFileError& error) {
+      EXPECT_EQ(error.line(), row.line);
+      for (const std::string& part : row.parts)
+        EXPECT_NE(std::string(error.what()).find(part), std::string::npos)
+            << part << " not in: " << error.what();
+    }
+  }
+  // A comma file's message says nothing of ';'.
+  try {
+    read("Fs;50,00\n1.5,2.5,3.5\n1.5,x,3\n");
+    ADD_FAILURE() << "no error";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(std::string(error.what()).find("';'"), std::string::npos) << error.what();
+  }
+}
+
 // A line quoted in a message: a NUL would end the message where it is printed, an ESC would
 // reach the terminal.
 TEST(SampleFile, MessagesQuoteControlBytesEscaped) {

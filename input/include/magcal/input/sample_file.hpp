@@ -97,9 +97,12 @@ class SampleFileError : public std::runtime_error {
 //
 // Rules:
 // - A separator is a run of spaces/tabs holding at most one comma; "1,,3" has an empty field 2.
-// - A file with a ';' on a line before its first data line is ';'-separated (a European
+// - A file whose header or first data line holds a ';' is ';'-separated (a European
 //   spreadsheet's export): from that line on ';' separates and ',' is a decimal comma, so
-//   "1,5;2,5;3,5" is the sample (1.5, 2.5, 3.5).
+//   "1,5;2,5;3,5" is the sample (1.5, 2.5, 3.5). A ';' line before them is read by those rules
+//   too ("Fs;50,00" is a metadata pair, "Logger v2; rate 50 Hz" one of a title), but when it is
+//   read past it decides nothing. An error of a line of a ';' file quotes the line and its
+//   fields as written and names the line that made the file ';'-separated.
 // - A first data line written with decimal commas between blanks ("1,5 2,5 3,5") is an error
 //   even with skip_bad: read the usual way it would give six fields and the wrong columns. A
 //   later one whose field count is thereby wrong is a malformed line saying so, with its number.
