@@ -83,26 +83,42 @@ void SampleFileReader::take_header(std::size_t line_number, std::string_view tex
 }
 
 void SampleFileReader::take_header_unit() {
-  if (!file_.header || json_keys_) return;
-  const std::vector<std::string>& names = *file_.header;
+  // JSON lines name their values by keys as a header names its columns: one rule for both.
+  std::array<std::string, 3> fitted;  // the fitted columns' names, or the keys holding them
+  if (json_keys_) {
+    for (std::size_t i = 0; i < 3; ++i) {
+      if ((*json_keys_)[i].empty()) return;
+      fitted[i] = (*json_keys_)[i].back();
+    }
+  } else if (file_.header) {
+    for (std::size_t i = 0; i < 3; ++i) {
+      if (file_.columns[i] >= file_.header->size()) return;
+      fitted[i] = (*file_.header)[file_.columns[i]];
+    }
+  } else {
+    return;
+  }
   std::array<std::optional<AxisColumn>, 3> named;
   std::string listed;
   for (std::size_t i = 0; i < 3; ++i) {
-    if (file_.columns[i] >= names.size()) return;
-    named[i] = unit_named_column(names[file_.columns[i]]);
-    if (!named[i]) return;  // not all named by unit: the header fixes none
-    listed += (i == 0 ? "" : ", ") + names[file_.columns[i]];
+    named[i] = unit_named_column(fitted[i]);
+    if (!named[i]) return;  // not all named by unit: the names fix none
+    listed += (i == 0 ? "" : ", ") + fitted[i];
   }
   const Unit unit = named[0]->unit;
-  const std::string where = "the header (line " + std::to_string(header_line_) + ")";
+  const std::size_t line = json_keys_ ? json_keys_line_ : header_line_;
+  const std::string where = (json_keys_ ? "the JSON keys (line " : "the header (line ") +
+                            std::to_string(line) + ")" + (json_keys_ ? " name" : " names");
+  const std::string what = json_keys_ ? " the fitted values " : " the fitted columns ";
   if (named[1]->unit != unit || named[2]->unit != unit)
-    throw SampleFileError(header_line_, where + " names the fitted columns " + listed +
-                                            " in different units: one fit needs one unit");
+    throw SampleFileError(line,
+                          where + what + listed + " in different units: one fit needs one unit");
   if (file_.unit != Unit::unknown && file_.unit != unit)
-    throw SampleFileError(header_line_, where + " names the fitted columns " + listed + ", in " +
-                                            to_string(unit) + ", but " + file_.unit_source);
+    throw SampleFileError(
+        line, where + what + listed + ", in " + to_string(unit) + ", but " + file_.unit_source);
   file_.unit = unit;
-  file_.unit_source = "its header names the columns " + listed;
+  file_.unit_source =
+      (json_keys_ ? "its JSON keys name the values " : "its header names the columns ") + listed;
 }
 
 bool SampleFileReader::repeats_header(std::string_view text, std::size_t line_number) const {

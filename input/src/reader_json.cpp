@@ -72,6 +72,7 @@ void SampleFileReader::feed_json(std::string_view line, std::size_t line_number)
   }
   if (!json_keys_) {
     json_keys_ = choose_json_keys(object, options_.columns);
+    json_keys_line_ = line_number;
     if (!json_keys_) {
       // The keys are a property of the file, so a wrong guess is an error even with skip_bad.
       throw SampleFileError(line_number,

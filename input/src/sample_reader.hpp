@@ -138,7 +138,8 @@ class SampleFileReader {
   void take_chip_comment(std::string_view comment, std::size_t line_number);
   // `text`: the header line as written (a ';' file's before its commas are read).
   void take_header(std::size_t line_number, std::string_view text);
-  // The unit the header names the fitted columns in ("x_uT,y_uT,z_uT"), when it names one.
+  // The unit the header names the fitted columns in ("x_uT,y_uT,z_uT"), or the JSON keys the
+  // fitted values ({"x_mG": ...}), when they name one.
   void take_header_unit();
   // A line of names after the header, split into fields_: the header again (files joined, as
   // two GET /samples downloads are) is read past. One naming the fitted columns in a unit the
@@ -247,6 +248,7 @@ class SampleFileReader {
   std::size_t chip_line_ = 0;             // the first "# chip:" line's number, when there is one
   std::vector<std::string_view> fields_;
   std::optional<std::array<JsonPath, 3>> json_keys_;  // chosen on the first JSON object
+  std::size_t json_keys_line_ = 0;                    // that object's line number
   std::size_t expected_bytes_ = 0;       // the input's size, until the samples are reserved for it
   std::size_t bytes_fed_ = 0;            // bytes of the lines fed so far
   std::size_t field_count_ = 0;          // fields of the first data line; 0 before it

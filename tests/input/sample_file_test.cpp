@@ -1009,12 +1009,37 @@ TEST(SampleFile, AHeaderNamingTheColumnsByUnitSetsTheSamplesUnit) {
     // Columns chosen otherwise: the header says nothing of their unit.
     EXPECT_EQ(read("t," + x + "," + y + "," + z + "\n9,1,2,3\n", {"1", "2", "3"}).unit,
               Unit::unknown);
+    // JSON keys by the header's rule, their unit too.
+    const SampleFile json =
+        read("{\"t\": 9, \"" + x + "\": 1, \"" + y + "\": 2, \"" + z + "\": 3}\n{\"" + x +
+             "\": 4, \"" + y + "\": 5, \"" + z + "\": 6}\n");
+    EXPECT_EQ(json.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}, {4, 5, 6}})) << x;
+    EXPECT_EQ(json.unit, info.unit) << x;
+    EXPECT_EQ(json.unit_source, "its JSON keys name the values " + x + ", " + y + ", " + z);
   }
   for (const char* text : {"x,y,z\n1,2,3\n", "mx,my,mz\n1,2,3\n", "x_uT,y_uT,z\n1,2,3\n", "1,2,3\n",
                            "mx_raw,my_raw,mz_raw\n1,2,3\n"}) {
     EXPECT_EQ(read(text).unit, Unit::unknown) << text;
   }
   EXPECT_EQ(read("Raw:1,2,3,4,5,6,7,8,9\n").unit, Unit::microtesla);
+  for (const char* text : {"{\"x\": 1, \"y\": 2, \"z\": 3}\n", "{\"mag\": [1, 2, 3]}\n",
+                           "{\"mx_raw\": 1, \"my_raw\": 2, \"mz_raw\": 3}\n"})
+    EXPECT_EQ(read(text).unit, Unit::unknown) << text;
+  EXPECT_EQ(
+      read("{\"m\": {\"x_mG\": 1, \"y_mG\": 2, \"z_mG\": 3}}\n", {"m.x_mG", "m.y_mG", "m.z_mG"})
+          .unit,
+      Unit::milligauss);
+  try {
+    read("{\"mx_uT\": 1, \"my_mG\": 2, \"mz_uT\": 3}\n", {}, true);
+    FAIL() << "read JSON values in two units";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(error.line(), 1U);
+    EXPECT_NE(std::string(error.what())
+                  .find("the JSON keys (line 1) name the fitted values mx_uT, "
+                        "my_mG, mz_uT in different units"),
+              std::string::npos)
+        << error.what();
+  }
   try {
     read("x_uT,y_mG,z_uT\n1,2,3\n", {}, true);
     FAIL() << "read columns in two units";

@@ -154,8 +154,9 @@ class SampleFileError : public std::runtime_error {
 //   sensors, an error even with skip_bad. A torn first line of another tag is kept, warned.
 // - A line starting with '{' is a JSON object: the three values are the keys named by
 //   `columns`, else the keys holding numbers picked by the header's rule ("mx", "x_uT", "x"),
-//   else an array of three or an
-//   object {x, y, z} under "mag", "magnetometer", "compass" or "m".
+//   else an array of three or an object {x, y, z} under "mag", "magnetometer", "compass" or
+//   "m". Keys naming the values with one unit ("x_mG", "mx_uT"; the last key of a --columns
+//   path) fix the samples' unit as a header's names do, and in different units are an error.
 // - Malformed (an error naming the line, or skipped and counted with skip_bad): a selected field
 //   missing, empty, not a number, out of range, NaN or Inf. Fields not selected are not checked.
 // - Text of the file quoted in a message has its control bytes (NUL, ESC, ...) written \xNN.
