@@ -183,9 +183,11 @@ void SampleFileReader::warn_if_other_sensor() {
   const std::vector<std::string>& names = *file_.header;
   for (std::size_t column : file_.columns) {
     if (column < names.size() && other_sensor_axis(names[column])) {
+      // Chosen by --columns, the advice to choose them is already taken: only what they are.
       file_.warnings.push_back("the fitted columns include " + in_quotes(names[column]) +
                                ", named like another sensor's (accelerometer or gyroscope), "
-                               "not a magnetometer's; choose them with --columns");
+                               "not a magnetometer's" +
+                               (options_.columns.empty() ? "; choose them with --columns" : ""));
       return;
     }
   }

@@ -849,12 +849,20 @@ TEST(SampleFile, RecognisesMagnetometerNamesAndNotOthers) {
 }
 
 TEST(SampleFile, WarnsWhenTheFittedColumnsAreNamedLikeAnotherSensors) {
+  constexpr const char* kAdvice = "choose them with --columns";
   const SampleFile by_default = read("ax,ay,az,temp\n1,2,3,20\n");
   ASSERT_EQ(by_default.warnings.size(), 1U);
   EXPECT_NE(by_default.warnings[0].find("'ax'"), std::string::npos) << by_default.warnings[0];
+  EXPECT_NE(by_default.warnings[0].find(kAdvice), std::string::npos) << by_default.warnings[0];
+  // --columns chose them: the warning says what they are named like, not to do what was done.
   const SampleFile by_index = read("t,gyro_x,gyro_y,gyro_z\n0,1,2,3\n", {"2", "3", "4"});
   ASSERT_EQ(by_index.warnings.size(), 1U);
   EXPECT_NE(by_index.warnings[0].find("gyro_x"), std::string::npos);
+  EXPECT_EQ(by_index.warnings[0].find(kAdvice), std::string::npos) << by_index.warnings[0];
+  const SampleFile by_name = read("ax,ay,az,mx,my,mz\n1,2,3,4,5,6\n", {"ax", "ay", "az"});
+  ASSERT_EQ(by_name.warnings.size(), 1U);
+  EXPECT_NE(by_name.warnings[0].find("'ax'"), std::string::npos);
+  EXPECT_EQ(by_name.warnings[0].find(kAdvice), std::string::npos) << by_name.warnings[0];
   EXPECT_TRUE(read("mx,my,mz\n1,2,3\n").warnings.empty());
 }
 
