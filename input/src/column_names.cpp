@@ -25,8 +25,9 @@ std::string normalised_name(std::string_view name) {
 
 // Name stems before or after the axis letter, per sensor. One table: the magnetometer's pick the
 // columns, the others' only warn.
-constexpr std::array<const char*, 8> kMagnetometerStems{
-    "m", "mag", "magn", "magnet", "magnetometer", "compass", "h", "field"};
+// "b" and "magneticfield" as physics and phyphox write the field: Bx, "Magnetic Field x (µT)".
+constexpr std::array<const char*, 10> kMagnetometerStems{
+    "m", "mag", "magn", "magnet", "magnetometer", "compass", "h", "field", "b", "magneticfield"};
 constexpr std::array<const char*, 9> kOtherSensorStems{
     "a", "acc", "accel", "accelerometer", "g", "gyr", "gyro", "gyroscope", "w"};
 // Suffixes that leave the meaning alone: none, "raw" or a unit in any spelling of the unit
@@ -40,6 +41,14 @@ bool is_name_suffix(std::string_view suffix) {
   const std::optional<Unit> unit = parse_unit(suffix);
   return unit && *unit != Unit::unknown;
 }
+
+// Names of a time column, normalised: what a logger writes before the samples ("Time (s)",
+// timestamp, millis, ArduPilot's TimeUS), then a time unit closing it (time_ms, t_s).
+constexpr std::array<const char*, 13> kTimeStems{
+    "t",     "time",   "timestamp", "ts",       "millis", "micros", "elapsed",
+    "epoch", "uptime", "date",      "datetime", "clock",  "ticks"};
+constexpr std::array<const char*, 9> kTimeUnits{"",   "s",         "sec", "seconds", "ms",
+                                                "us", "\xc2\xb5s", "ns",  "min"};
 
 template <std::size_t N>
 bool names_axis_of(std::string_view name, int axis, const std::array<const char*, N>& stems) {
@@ -92,6 +101,19 @@ std::optional<std::array<std::size_t, 3>> first_of_each_axis(const std::vector<s
 }
 
 }  // namespace
+
+bool is_time_name(std::string_view name) {
+  std::string n = normalised_name(trim(name));
+  // "Time (s)", "t [ms]": the unit in brackets, whatever it is.
+  if (!n.empty() && (n.back() == ')' || n.back() == ']'))
+    n.erase(std::min(n.size(), n.find_last_of(n.back() == ')' ? '(' : '[')));
+  return std::any_of(kTimeStems.begin(), kTimeStems.end(), [&n](std::string_view stem) {
+    return n.starts_with(stem) &&
+           std::any_of(kTimeUnits.begin(), kTimeUnits.end(), [&](std::string_view unit) {
+             return std::string_view(n).substr(stem.size()) == unit;
+           });
+  });
+}
 
 bool is_index_spec(const std::string& spec) {
   return !spec.empty() &&

@@ -22,6 +22,10 @@ bool is_index_spec(const std::string& spec);
 // brackets, "mx_uT", "mag_x_mG", "MagX (uT)".
 std::optional<AxisColumn> unit_named_column(std::string_view name);
 
+// A name that says a time column ("Time (s)", timestamp, t, millis, TimeUS, time_ms), which the
+// default columns pass over.
+bool is_time_name(std::string_view name);
+
 // The axis of a name that says another sensor's (ax, gyro_x, ...), which only warns.
 std::optional<int> other_sensor_axis(std::string_view name);
 

@@ -321,20 +321,34 @@ void SampleFileReader::resolve_indices() {
 }
 
 bool SampleFileReader::choose_default_columns(std::size_t line_number) {
+  // A column the header names as time ("Time (s)", timestamp) holds numbers, but no axis.
+  const auto is_time_column = [this](std::size_t i) {
+    return file_.header && i < file_.header->size() && is_time_name((*file_.header)[i]);
+  };
   std::size_t found = 0;
+  std::optional<std::size_t> time_column;  // the first one passed over, for a message
   std::array<std::size_t, 3> chosen{};
   for (std::size_t i = 0; i < fields_.size() && found < 3; ++i) {
-    if (is_number_token(fields_[i])) chosen[found++] = i;
+    if (!is_number_token(fields_[i])) continue;
+    if (is_time_column(i)) {
+      if (!time_column) time_column = i;
+      continue;
+    }
+    chosen[found++] = i;
   }
   if (found < 3) {
     if (options_.skip_bad) return false;
     std::string problem =
         fields_.size() < 3
             ? "too few fields (" + std::to_string(fields_.size()) + "), a sample needs 3"
-            : "only " + std::to_string(found) + " of its fields are numbers, a sample needs 3";
+            : "only " + std::to_string(found) + " of its fields are numbers" +
+                  (time_column
+                       ? " outside the time column " + in_quotes((*file_.header)[*time_column])
+                       : std::string()) +
+                  ", a sample needs 3";
     for (std::string_view field : fields_) {
       if (!is_number_token(field)) {
-        problem += "; " + in_quotes(field) + " is not a number";
+        problem += "; " + in_quotes(as_written(field)) + " is not a number";
         break;
       }
     }

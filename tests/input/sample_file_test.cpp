@@ -702,7 +702,24 @@ TEST(SampleFile, PicksTheMagnetometerColumnsByTheirNames) {
        {},
        {{1, 2, 3}}},
       {"bare axis letters pass over a time column", "t,x,y,z\n0,1,2,3\n", {}, {{1, 2, 3}}},
-      {"no axis names: the first three numbers", "t,a,b,c\n0,1,2,3\n", {}, {{0, 1, 2}}},
+      {"phyphox's field columns past its time column",
+       "\"Time (s)\",\"Magnetic Field x (\xc2\xb5T)\",\"Magnetic Field y (\xc2\xb5T)\","
+       "\"Magnetic Field z (\xc2\xb5T)\"\n0.01,4,5,6\n",
+       {},
+       {{4, 5, 6}}},
+      {"Bx, By, Bz past a timestamp", "timestamp,Bx,By,Bz\n1700000000,4,5,6\n", {}, {{4, 5, 6}}},
+      {"B_x (uT)", "t,B_x (uT),B_y (uT),B_z (uT)\n0,4,5,6\n", {}, {{4, 5, 6}}},
+      {"no axis names: the first three numbers", "a,b,c,d\n0,1,2,3\n", {}, {{0, 1, 2}}},
+      {"no header: the first three numbers", "0,1,2,3\n", {}, {{0, 1, 2}}},
+      // Numbers, but of the time: never an axis by default.
+      {"no axis names: past a time column t", "t,a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},
+      {"no axis names: past \"Time (s)\"", "Time (s),a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},
+      {"no axis names: past timestamp", "timestamp;a;b;c\n0;1;2;3\n", {}, {{1, 2, 3}}},
+      {"no axis names: past millis", "millis a b c\n0 1 2 3\n", {}, {{1, 2, 3}}},
+      {"no axis names: past time_ms", "time_ms,a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},
+      {"no axis names: past TimeUS", "TimeUS,a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},
+      {"no axis names: past a time column between", "a,t [s],b,c\n0,1,2,3\n", {}, {{0, 2, 3}}},
+      {"no axis names: temp is no time", "temp,a,b,c\n0,1,2,3\n", {}, {{0, 1, 2}}},
   };
   for (const ReadCase& c : cases) {
     const SampleFile file = read(c.text, c.columns);
@@ -819,6 +836,11 @@ TEST(SampleFile, AUnitInParenthesesOrBracketsReadsAsTheUnitSuffix) {
       {"t,mx (mG),my (mG),mz (mG)\n0,4,5,6\n", {4, 5, 6}, Unit::milligauss},
       {"t,x (uT),y (uT),z (uT)\n0,4,5,6\n", {4, 5, 6}, Unit::microtesla},
       {"time stamp,mx,my,mz\n0,4,5,6\n", {4, 5, 6}, Unit::unknown},
+      {"Time (s),Magnetic Field x (\xc2\xb5T),Magnetic Field y (\xc2\xb5T),"
+       "Magnetic Field z (\xc2\xb5T)\n0,4,5,6\n",
+       {4, 5, 6},
+       Unit::microtesla},
+      {"Time (s),Bx (mG),By (mG),Bz (mG)\n0,4,5,6\n", {4, 5, 6}, Unit::milligauss},
   };
   for (const UnitCase& c : cases) {
     const SampleFile file = read(c.text);
@@ -839,10 +861,12 @@ TEST(SampleFile, ReadsQuotedFieldsOfSpreadsheetExports) {
 
 TEST(SampleFile, RecognisesMagnetometerNamesAndNotOthers) {
   for (const char* name : {"mx", "MX", "mag_x", "magX", "Mag.X", "magnetometer_x", "compass-x",
-                           "hx", "x_mag", "mx_raw", "magx_uT"}) {
+                           "hx", "x_mag", "mx_raw", "magx_uT", "Bx", "B_x", "bx_uT",
+                           "Magnetic Field x", "Magnetic field x (\xc2\xb5T)"}) {
     EXPECT_TRUE(is_magnetometer_name(name, 0)) << name;
   }
-  for (const char* name : {"x", "ax", "gx", "acc_x", "gyro_x", "max", "my", "time", "mxy"}) {
+  for (const char* name :
+       {"x", "ax", "gx", "acc_x", "gyro_x", "max", "my", "time", "mxy", "bxy", "by", "Magnetic"}) {
     EXPECT_FALSE(is_magnetometer_name(name, 0)) << name;
   }
   EXPECT_TRUE(is_magnetometer_name("mag_z", 2));
@@ -1328,10 +1352,7 @@ TEST(SampleFile, ReadsJsonLines) {
        "{\"magnetometer\": {\"x\": 1, \"y\": 2, \"z\": 3}}\n",
        {},
        {{1, 2, 3}}},
-      {"keys named by --columns",
-       "{\"bx\": 1, \"by\": 2, \"bz\": 3}\n",
-       {"bx", "by", "bz"},
-       {{1, 2, 3}}},
+      {"keys named by --columns", "{\"u\": 1, \"v\": 2, \"w\": 3}\n", {"u", "v", "w"}, {{1, 2, 3}}},
       {"nested keys named by --columns",
        "{\"imu\": {\"m\": {\"x\": 1, \"y\": 2, \"z\": 3}}}\n",
        {"imu.m.x", "imu.m.y", "imu.m.z"},

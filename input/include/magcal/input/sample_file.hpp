@@ -126,10 +126,12 @@ class SampleFileError : public std::runtime_error {
 //   naming both lines; any other is malformed.
 // - A field in double quotes ("-0.0969686", spreadsheet exports) is read without them.
 // - Default columns: the header's magnetometer columns when it names them (mx/my/mz, mag_x,
-//   magX, Mx, MagX, "Mag X", compass_x, ...; see is_magnetometer_name), else axis letters with
-//   a unit (x_uT), else bare axis letters x, y, z, else the first three fields that are numbers
-//   on the first data line. A warning when a fitted column is named like another
-//   sensor's (ax, gyro_x, ...).
+//   magX, Mx, MagX, "Mag X", compass_x, Bx, phyphox's "Magnetic Field x (µT)", ...; see
+//   is_magnetometer_name), else axis letters with a unit (x_uT), else bare axis letters x, y, z,
+//   else the first three fields that are numbers on the first data line, passing over a column
+//   the header names as time (t, time, timestamp, "Time (s)", millis, TimeUS, time_ms, ...).
+//   A warning when a fitted column is named like another sensor's (ax, gyro_x, ...), which
+//   advises --columns unless --columns chose them.
 // - A unit in parentheses or brackets ("MagX (uT)", "x [mG]") reads as a "_U" suffix.
 // - A header naming the fitted columns x_U, y_U, z_U with one unit U of magcal/units.hpp ("uT",
 //   "gauss", "mG", "counts": axis_column_name, the names magcald's GET /samples writes) fixes
