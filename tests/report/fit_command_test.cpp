@@ -160,11 +160,13 @@ TEST_F(FitCommand, CkExplorerCaptureFitsGoodByColumnNames) {
 }
 
 // Files as people have them: the capture's own header picks its magnetometer columns, behind
-// a logger's metadata lines too, and from a gzip copy.
+// a logger's metadata lines too, behind a title whose ';' does not make the file a ';' one, and
+// from a gzip copy.
 TEST_F(FitCommand, CkExplorerCapturePicksTheMagnetometerColumnsByTheirNames) {
   const std::string capture = slurp(kCkExplorer);
   const fs::path with_metadata =
       write_file("qmc.csv", "Fs,50.00\nInitialization time,60\n" + capture);
+  const fs::path titled = write_file("titled.csv", "Logger v2; rate 50 Hz\n" + capture);
   ASSERT_EQ(std::system(("gzip -c " + shell_quote(with_metadata.string()) + " > " +
                          shell_quote(with_metadata.string() + ".gz"))
                             .c_str()),
@@ -172,7 +174,7 @@ TEST_F(FitCommand, CkExplorerCapturePicksTheMagnetometerColumnsByTheirNames) {
   const RunResult by_columns = run({"--columns", "mx,my,mz", "--units", "gauss", kCkExplorer});
   ASSERT_EQ(by_columns.exit_status, 0) << by_columns.err;
   for (const std::string& path :
-       {kCkExplorer, with_metadata.string(), with_metadata.string() + ".gz"}) {
+       {kCkExplorer, with_metadata.string(), with_metadata.string() + ".gz", titled.string()}) {
     const RunResult r = run({"--units", "gauss", path});
     ASSERT_EQ(r.exit_status, 0) << path << ": " << r.err;
     EXPECT_EQ(r.out, by_columns.out) << path;
@@ -180,10 +182,76 @@ TEST_F(FitCommand, CkExplorerCapturePicksTheMagnetometerColumnsByTheirNames) {
   }
 }
 
+// Chosen by --columns, by number or name: the warning says what they are named like, and does
+// not advise choosing them with --columns.
 TEST_F(FitCommand, WarnsWhenFittingColumnsNamedLikeTheAccelerometers) {
-  const RunResult r = run({"--columns", "1,2,3", kCkExplorer});
-  EXPECT_NE(r.err.find("warning"), std::string::npos) << r.err;
-  EXPECT_NE(r.err.find("'ax'"), std::string::npos) << r.err;
+  for (const char* columns : {"1,2,3", "ax,ay,az"}) {
+    const RunResult r = run({"--columns", columns, kCkExplorer});
+    EXPECT_NE(r.err.find("warning"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("'ax', named like another sensor's"), std::string::npos) << r.err;
+    EXPECT_EQ(r.err.find("choose them"), std::string::npos) << r.err;
+  }
+}
+
+// Bazhin's capture (counts) as a phone's phyphox export or a timestamped Bx,By,Bz log writes it:
+// the field columns are fitted, never the time column before them.
+std::string bazhin_as(const std::string& header) {
+  std::ifstream in(kBazhin);
+  std::string text = header + "\n";
+  double x = 0, y = 0, z = 0;
+  for (int n = 1; in >> x >> y >> z; ++n)
+    text += std::to_string(n) + "," + std::to_string(x / 4) + "," + std::to_string(y / 4) + "," +
+            std::to_string(z / 4) + "\n";
+  return text;
+}
+
+TEST_F(FitCommand, ATimeColumnBeforeTheFieldColumnsIsNotFitted) {
+  const std::string field = "\"Magnetic Field ";
+  const std::string in_ut = " (\xc2\xb5T)\"";  // phyphox's µT
+  const std::string phyphox =
+      write_file("ph.csv", bazhin_as("\"Time (s)\"," + field + "x" + in_ut + "," + field + "y" +
+                                     in_ut + "," + field + "z" + in_ut))
+          .string();
+  const RunResult by_columns = run({"--columns", "2,3,4", "--units", "uT", phyphox});
+  ASSERT_EQ(by_columns.exit_status, 0) << by_columns.err;
+  EXPECT_EQ(json::parse(by_columns.out).at("quality").at("verdict"), "good");
+  const RunResult r = run({phyphox});
+  ASSERT_EQ(r.exit_status, 0) << r.err;
+  EXPECT_EQ(json::parse(r.out).at("units"), "uT");  // the header's "(µT)"
+  EXPECT_EQ(r.out, by_columns.out);
+  EXPECT_TRUE(r.err.empty()) << r.err;
+  for (const char* header : {"timestamp,Bx,By,Bz", "timestamp,a,b,c", "t,u,v,w"}) {
+    const std::string timed = write_file("timed.csv", bazhin_as(header)).string();
+    const RunResult by_default = run({timed});
+    ASSERT_EQ(by_default.exit_status, 0) << header << ": " << by_default.err;
+    EXPECT_EQ(by_default.out, run({"--columns", "2,3,4", timed}).out) << header;
+  }
+}
+
+// JSON keys name their unit as a header's names do: the same lines as a CSV of x_mG,y_mG,z_mG
+// fit in mG, export to ArduPilot without --units, and refuse a --units that contradicts them.
+TEST_F(FitCommand, AUnitInJsonKeysIsTheSamplesUnitAsInAHeader) {
+  std::ifstream in(kBazhin);
+  std::string csv = "x_mG,y_mG,z_mG\n", lines;
+  std::string x, y, z;
+  while (in >> x >> y >> z) {
+    csv += x + "," + y + "," + z + "\n";
+    lines += "{\"x_mG\": " + x + ", \"y_mG\": " + y + ", \"z_mG\": " + z + "}\n";
+  }
+  const std::string json_path = write_file("mag.jsonl", lines).string();
+  const RunResult from_csv = run({write_file("mag.csv", csv).string()});
+  const RunResult r = run({json_path});
+  ASSERT_EQ(r.exit_status, 0) << r.err;
+  EXPECT_EQ(json::parse(r.out).at("units"), "mG");
+  EXPECT_EQ(r.out, from_csv.out);
+  const RunResult ardupilot = run({"--format", "ardupilot", json_path});
+  EXPECT_EQ(ardupilot.exit_status, 0) << ardupilot.err;
+  EXPECT_NE(ardupilot.out.find("COMPASS_OFS_X"), std::string::npos) << ardupilot.out;
+  const RunResult gauss = run({"--units", "gauss", json_path});
+  EXPECT_EQ(gauss.exit_status, 2);
+  EXPECT_NE(gauss.err.find("--units gauss contradicts"), std::string::npos) << gauss.err;
+  EXPECT_NE(gauss.err.find("its JSON keys name the values x_mG, y_mG, z_mG"), std::string::npos)
+      << gauss.err;
 }
 
 // A MotionCal serial log: "Raw:ax,ay,az,gx,gy,gz,mx,my,mz" with the magnetometer in integers of
@@ -1203,12 +1271,20 @@ TEST_F(FitCommand, LowMemoryPrintsExactlyWhatTheDefaultPrints) {
   ASSERT_EQ(std::system(("gzip " + shell_quote(ck_copy.string())).c_str()), 0);
   const std::string bad = write_file("bad.txt", bazhin_with("-163 abc 1\nnan 1 2\n1 2\n")).string();
   const std::string cap = write_file("cap.txt", cap_with_outliers()).string();
+  const std::string phyphox =
+      write_file("ph.csv", bazhin_as("Time (s),Magnetic Field x (uT),Magnetic Field y (uT),"
+                                     "Magnetic Field z (uT)"))
+          .string();
+  const std::string titled =
+      write_file("titled.csv", "Logger v2; rate 50 Hz\n" + slurp(kCkExplorer)).string();
   const std::vector<std::vector<std::string>> inputs = {
       {kBazhin},
       {"--columns", "mx,my,mz", "--units", "gauss", kCkExplorer},
       {"--units", "gauss", ck_copy.string() + ".gz"},
       {"--skip-bad", bad},
       {cap},
+      {phyphox},
+      {titled},
   };
   const std::vector<std::vector<std::string>> fits = {
       {}, {"--model", "full"}, {"--no-outlier-rejection"}};
