@@ -527,6 +527,92 @@ TEST(SampleFile, ASemicolonSeparatedFileReadsItsCommasAsDecimalPoints) {
   EXPECT_EQ(logged.ignored_lines, 2u);
 }
 
+// The separator is decided on the header or the first data line: a ';' in a line read past
+// before them (a title, a metadata pair) decides nothing.
+TEST(SampleFile, TheHeaderOrTheFirstDataLineDecidesThatAFileIsSemicolonSeparated) {
+  struct DecideCase {
+    const char* legend;
+    const char* text;
+    std::vector<Eigen::Vector3d> samples;
+    std::size_t ignored_lines;
+    std::size_t header_names;  // 0: no header
+  };
+  const std::vector<DecideCase> cases = {
+      {"a title with ';' before a comma CSV",
+       "Logger v2; rate 50 Hz\nax,ay,az,mx,my,mz\n-0.5,0.25,1,1.5,2.5,3.5\n0,0,1,4,5,6\n",
+       {{1.5, 2.5, 3.5}, {4, 5, 6}},
+       1,
+       6},
+      {"a ';' metadata pair before comma data", "Fs;50,00\n1.5,2.5,3.5\n", {{1.5, 2.5, 3.5}}, 1, 0},
+      {"';' metadata pairs before a ';' header",
+       "Fs;50,00\nInitialization time;60\nmx;my;mz\n1,5;-2,25;3\n",
+       {{1.5, -2.25, 3}},
+       2,
+       3},
+      {"a ';' metadata pair before ';' data", "Fs;50,00\n1,5;2,5;3,5\n", {{1.5, 2.5, 3.5}}, 1, 0},
+      {"a comma header, ';' data", "mx,my,mz\n1,5;2,5;3,5\n", {{1.5, 2.5, 3.5}}, 0, 3},
+  };
+  for (const DecideCase& row : cases) {
+    SCOPED_TRACE(row.legend);
+    const SampleFile file = read(row.text);
+    EXPECT_EQ(file.samples, row.samples);
+    EXPECT_EQ(file.ignored_lines, row.ignored_lines);
+    EXPECT_EQ(file.header ? file.header->size() : 0U, row.header_names);
+  }
+}
+
+// A ';' file's fields are read with ',' as '.': an error quotes the line as the file writes it
+// and names the line that made the file a ';' one.
+TEST(SampleFile, AnErrorInASemicolonFileQuotesTheLineAsWrittenAndWhatMadeItSo) {
+  struct SemicolonBad {
+    const char* legend;
+    const char* text;
+    std::size_t line;
+    std::vector<std::string> parts;  // all in the message
+  };
+  const std::vector<SemicolonBad> cases = {
+      {"a field that is no number, header decided",
+       "mx;my;mz\n1,5;2,5;3,5\n1,5;x,5;3\n",
+       3,
+       {"line 3: field 2 'x,5' is not a number", "as written '1,5;x,5;3'",
+        "because line 1, its header, holds ';'"}},
+      {"too few fields, the first data line decided",
+       "Fs;50,00\n1,5;2,5;3,5\n1,5;2,5\n",
+       3,
+       {"line 3: too few fields (2)", "as written '1,5;2,5'",
+        "because line 2, its first data line, holds ';'"}},
+      {"the line that decides is the bad one",
+       "Logger; v2; rate 50 Hz\n1;2;3\n",
+       1,
+       {"'Logger' is not a number", "as written 'Logger; v2; rate 50 Hz'",
+        "because line 1, its first data line, holds ';'"}},
+      {"another field count, past the fast path",
+       "1,5;2,5;3,5\n1;2;3\n1;2;3;4,25\n",
+       3,
+       {"line 3: 4 fields where the data lines have 3", "as written '1;2;3;4,25'",
+        "because line 1, its first data line"}},
+  };
+  for (const SemicolonBad& row : cases) {
+    SCOPED_TRACE(row.legend);
+    try {
+      read(row.text);
+      ADD_FAILURE() << "no error";
+    } catch (const SampleFileError& error) {
+      EXPECT_EQ(error.line(), row.line);
+      for (const std::string& part : row.parts)
+        EXPECT_NE(std::string(error.what()).find(part), std::string::npos)
+            << part << " not in: " << error.what();
+    }
+  }
+  // A comma file's message says nothing of ';'.
+  try {
+    read("Fs;50,00\n1.5,2.5,3.5\n1.5,x,3\n");
+    ADD_FAILURE() << "no error";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(std::string(error.what()).find("';'"), std::string::npos) << error.what();
+  }
+}
+
 // A line quoted in a message: a NUL would end the message where it is printed, an ESC would
 // reach the terminal.
 TEST(SampleFile, MessagesQuoteControlBytesEscaped) {
@@ -616,7 +702,24 @@ TEST(SampleFile, PicksTheMagnetometerColumnsByTheirNames) {
        {},
        {{1, 2, 3}}},
       {"bare axis letters pass over a time column", "t,x,y,z\n0,1,2,3\n", {}, {{1, 2, 3}}},
-      {"no axis names: the first three numbers", "t,a,b,c\n0,1,2,3\n", {}, {{0, 1, 2}}},
+      {"phyphox's field columns past its time column",
+       "\"Time (s)\",\"Magnetic Field x (\xc2\xb5T)\",\"Magnetic Field y (\xc2\xb5T)\","
+       "\"Magnetic Field z (\xc2\xb5T)\"\n0.01,4,5,6\n",
+       {},
+       {{4, 5, 6}}},
+      {"Bx, By, Bz past a timestamp", "timestamp,Bx,By,Bz\n1700000000,4,5,6\n", {}, {{4, 5, 6}}},
+      {"B_x (uT)", "t,B_x (uT),B_y (uT),B_z (uT)\n0,4,5,6\n", {}, {{4, 5, 6}}},
+      {"no axis names: the first three numbers", "a,b,c,d\n0,1,2,3\n", {}, {{0, 1, 2}}},
+      {"no header: the first three numbers", "0,1,2,3\n", {}, {{0, 1, 2}}},
+      // Numbers, but of the time: never an axis by default.
+      {"no axis names: past a time column t", "t,a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},
+      {"no axis names: past \"Time (s)\"", "Time (s),a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},
+      {"no axis names: past timestamp", "timestamp;a;b;c\n0;1;2;3\n", {}, {{1, 2, 3}}},
+      {"no axis names: past millis", "millis a b c\n0 1 2 3\n", {}, {{1, 2, 3}}},
+      {"no axis names: past time_ms", "time_ms,a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},
+      {"no axis names: past TimeUS", "TimeUS,a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},
+      {"no axis names: past a time column between", "a,t [s],b,c\n0,1,2,3\n", {}, {{0, 2, 3}}},
+      {"no axis names: temp is no time", "temp,a,b,c\n0,1,2,3\n", {}, {{0, 1, 2}}},
   };
   for (const ReadCase& c : cases) {
     const SampleFile file = read(c.text, c.columns);
@@ -733,6 +836,11 @@ TEST(SampleFile, AUnitInParenthesesOrBracketsReadsAsTheUnitSuffix) {
       {"t,mx (mG),my (mG),mz (mG)\n0,4,5,6\n", {4, 5, 6}, Unit::milligauss},
       {"t,x (uT),y (uT),z (uT)\n0,4,5,6\n", {4, 5, 6}, Unit::microtesla},
       {"time stamp,mx,my,mz\n0,4,5,6\n", {4, 5, 6}, Unit::unknown},
+      {"Time (s),Magnetic Field x (\xc2\xb5T),Magnetic Field y (\xc2\xb5T),"
+       "Magnetic Field z (\xc2\xb5T)\n0,4,5,6\n",
+       {4, 5, 6},
+       Unit::microtesla},
+      {"Time (s),Bx (mG),By (mG),Bz (mG)\n0,4,5,6\n", {4, 5, 6}, Unit::milligauss},
   };
   for (const UnitCase& c : cases) {
     const SampleFile file = read(c.text);
@@ -753,22 +861,32 @@ TEST(SampleFile, ReadsQuotedFieldsOfSpreadsheetExports) {
 
 TEST(SampleFile, RecognisesMagnetometerNamesAndNotOthers) {
   for (const char* name : {"mx", "MX", "mag_x", "magX", "Mag.X", "magnetometer_x", "compass-x",
-                           "hx", "x_mag", "mx_raw", "magx_uT"}) {
+                           "hx", "x_mag", "mx_raw", "magx_uT", "Bx", "B_x", "bx_uT",
+                           "Magnetic Field x", "Magnetic field x (\xc2\xb5T)"}) {
     EXPECT_TRUE(is_magnetometer_name(name, 0)) << name;
   }
-  for (const char* name : {"x", "ax", "gx", "acc_x", "gyro_x", "max", "my", "time", "mxy"}) {
+  for (const char* name :
+       {"x", "ax", "gx", "acc_x", "gyro_x", "max", "my", "time", "mxy", "bxy", "by", "Magnetic"}) {
     EXPECT_FALSE(is_magnetometer_name(name, 0)) << name;
   }
   EXPECT_TRUE(is_magnetometer_name("mag_z", 2));
 }
 
 TEST(SampleFile, WarnsWhenTheFittedColumnsAreNamedLikeAnotherSensors) {
+  constexpr const char* kAdvice = "choose them with --columns";
   const SampleFile by_default = read("ax,ay,az,temp\n1,2,3,20\n");
   ASSERT_EQ(by_default.warnings.size(), 1U);
   EXPECT_NE(by_default.warnings[0].find("'ax'"), std::string::npos) << by_default.warnings[0];
+  EXPECT_NE(by_default.warnings[0].find(kAdvice), std::string::npos) << by_default.warnings[0];
+  // --columns chose them: the warning says what they are named like, not to do what was done.
   const SampleFile by_index = read("t,gyro_x,gyro_y,gyro_z\n0,1,2,3\n", {"2", "3", "4"});
   ASSERT_EQ(by_index.warnings.size(), 1U);
   EXPECT_NE(by_index.warnings[0].find("gyro_x"), std::string::npos);
+  EXPECT_EQ(by_index.warnings[0].find(kAdvice), std::string::npos) << by_index.warnings[0];
+  const SampleFile by_name = read("ax,ay,az,mx,my,mz\n1,2,3,4,5,6\n", {"ax", "ay", "az"});
+  ASSERT_EQ(by_name.warnings.size(), 1U);
+  EXPECT_NE(by_name.warnings[0].find("'ax'"), std::string::npos);
+  EXPECT_EQ(by_name.warnings[0].find(kAdvice), std::string::npos) << by_name.warnings[0];
   EXPECT_TRUE(read("mx,my,mz\n1,2,3\n").warnings.empty());
 }
 
@@ -923,12 +1041,37 @@ TEST(SampleFile, AHeaderNamingTheColumnsByUnitSetsTheSamplesUnit) {
     // Columns chosen otherwise: the header says nothing of their unit.
     EXPECT_EQ(read("t," + x + "," + y + "," + z + "\n9,1,2,3\n", {"1", "2", "3"}).unit,
               Unit::unknown);
+    // JSON keys by the header's rule, their unit too.
+    const SampleFile json =
+        read("{\"t\": 9, \"" + x + "\": 1, \"" + y + "\": 2, \"" + z + "\": 3}\n{\"" + x +
+             "\": 4, \"" + y + "\": 5, \"" + z + "\": 6}\n");
+    EXPECT_EQ(json.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}, {4, 5, 6}})) << x;
+    EXPECT_EQ(json.unit, info.unit) << x;
+    EXPECT_EQ(json.unit_source, "its JSON keys name the values " + x + ", " + y + ", " + z);
   }
   for (const char* text : {"x,y,z\n1,2,3\n", "mx,my,mz\n1,2,3\n", "x_uT,y_uT,z\n1,2,3\n", "1,2,3\n",
                            "mx_raw,my_raw,mz_raw\n1,2,3\n"}) {
     EXPECT_EQ(read(text).unit, Unit::unknown) << text;
   }
   EXPECT_EQ(read("Raw:1,2,3,4,5,6,7,8,9\n").unit, Unit::microtesla);
+  for (const char* text : {"{\"x\": 1, \"y\": 2, \"z\": 3}\n", "{\"mag\": [1, 2, 3]}\n",
+                           "{\"mx_raw\": 1, \"my_raw\": 2, \"mz_raw\": 3}\n"})
+    EXPECT_EQ(read(text).unit, Unit::unknown) << text;
+  EXPECT_EQ(
+      read("{\"m\": {\"x_mG\": 1, \"y_mG\": 2, \"z_mG\": 3}}\n", {"m.x_mG", "m.y_mG", "m.z_mG"})
+          .unit,
+      Unit::milligauss);
+  try {
+    read("{\"mx_uT\": 1, \"my_mG\": 2, \"mz_uT\": 3}\n", {}, true);
+    FAIL() << "read JSON values in two units";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(error.line(), 1U);
+    EXPECT_NE(std::string(error.what())
+                  .find("the JSON keys (line 1) name the fitted values mx_uT, "
+                        "my_mG, mz_uT in different units"),
+              std::string::npos)
+        << error.what();
+  }
   try {
     read("x_uT,y_mG,z_uT\n1,2,3\n", {}, true);
     FAIL() << "read columns in two units";
@@ -1209,10 +1352,7 @@ TEST(SampleFile, ReadsJsonLines) {
        "{\"magnetometer\": {\"x\": 1, \"y\": 2, \"z\": 3}}\n",
        {},
        {{1, 2, 3}}},
-      {"keys named by --columns",
-       "{\"bx\": 1, \"by\": 2, \"bz\": 3}\n",
-       {"bx", "by", "bz"},
-       {{1, 2, 3}}},
+      {"keys named by --columns", "{\"u\": 1, \"v\": 2, \"w\": 3}\n", {"u", "v", "w"}, {{1, 2, 3}}},
       {"nested keys named by --columns",
        "{\"imu\": {\"m\": {\"x\": 1, \"y\": 2, \"z\": 3}}}\n",
        {"imu.m.x", "imu.m.y", "imu.m.z"},

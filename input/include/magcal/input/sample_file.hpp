@@ -97,9 +97,12 @@ class SampleFileError : public std::runtime_error {
 //
 // Rules:
 // - A separator is a run of spaces/tabs holding at most one comma; "1,,3" has an empty field 2.
-// - A file with a ';' on a line before its first data line is ';'-separated (a European
+// - A file whose header or first data line holds a ';' is ';'-separated (a European
 //   spreadsheet's export): from that line on ';' separates and ',' is a decimal comma, so
-//   "1,5;2,5;3,5" is the sample (1.5, 2.5, 3.5).
+//   "1,5;2,5;3,5" is the sample (1.5, 2.5, 3.5). A ';' line before them is read by those rules
+//   too ("Fs;50,00" is a metadata pair, "Logger v2; rate 50 Hz" one of a title), but when it is
+//   read past it decides nothing. An error of a line of a ';' file quotes the line and its
+//   fields as written and names the line that made the file ';'-separated.
 // - A first data line written with decimal commas between blanks ("1,5 2,5 3,5") is an error
 //   even with skip_bad: read the usual way it would give six fields and the wrong columns. A
 //   later one whose field count is thereby wrong is a malformed line saying so, with its number.
@@ -123,10 +126,12 @@ class SampleFileError : public std::runtime_error {
 //   naming both lines; any other is malformed.
 // - A field in double quotes ("-0.0969686", spreadsheet exports) is read without them.
 // - Default columns: the header's magnetometer columns when it names them (mx/my/mz, mag_x,
-//   magX, Mx, MagX, "Mag X", compass_x, ...; see is_magnetometer_name), else axis letters with
-//   a unit (x_uT), else bare axis letters x, y, z, else the first three fields that are numbers
-//   on the first data line. A warning when a fitted column is named like another
-//   sensor's (ax, gyro_x, ...).
+//   magX, Mx, MagX, "Mag X", compass_x, Bx, phyphox's "Magnetic Field x (µT)", ...; see
+//   is_magnetometer_name), else axis letters with a unit (x_uT), else bare axis letters x, y, z,
+//   else the first three fields that are numbers on the first data line, passing over a column
+//   the header names as time (t, time, timestamp, "Time (s)", millis, TimeUS, time_ms, ...).
+//   A warning when a fitted column is named like another sensor's (ax, gyro_x, ...), which
+//   advises --columns unless --columns chose them.
 // - A unit in parentheses or brackets ("MagX (uT)", "x [mG]") reads as a "_U" suffix.
 // - A header naming the fitted columns x_U, y_U, z_U with one unit U of magcal/units.hpp ("uT",
 //   "gauss", "mG", "counts": axis_column_name, the names magcald's GET /samples writes) fixes
@@ -151,8 +156,9 @@ class SampleFileError : public std::runtime_error {
 //   sensors, an error even with skip_bad. A torn first line of another tag is kept, warned.
 // - A line starting with '{' is a JSON object: the three values are the keys named by
 //   `columns`, else the keys holding numbers picked by the header's rule ("mx", "x_uT", "x"),
-//   else an array of three or an
-//   object {x, y, z} under "mag", "magnetometer", "compass" or "m".
+//   else an array of three or an object {x, y, z} under "mag", "magnetometer", "compass" or
+//   "m". Keys naming the values with one unit ("x_mG", "mx_uT"; the last key of a --columns
+//   path) fix the samples' unit as a header's names do, and in different units are an error.
 // - Malformed (an error naming the line, or skipped and counted with skip_bad): a selected field
 //   missing, empty, not a number, out of range, NaN or Inf. Fields not selected are not checked.
 // - Text of the file quoted in a message has its control bytes (NUL, ESC, ...) written \xNN.
