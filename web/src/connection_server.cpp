@@ -2,11 +2,13 @@
 
 #include <arpa/inet.h>
 #include <fcntl.h>
+#include <linux/sockios.h>
 #include <netdb.h>
 #include <netinet/in.h>
 #include <netinet/tcp.h>
 #include <poll.h>
 #include <sys/eventfd.h>
+#include <sys/ioctl.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
@@ -35,9 +37,8 @@ int poll_timeout_ms(Clock::time_point until) {
   return static_cast<int>(std::min<long long>(left.count(), 60'000));
 }
 
-// Waits until `fd` takes more bytes. With a stop_fd, gives up as soon as the server stops: a
-// client that does not read must not hold stop() for a write timeout.
-// Waits until `fd` takes more; `stopped` when the server's stop_fd fires first.
+// Waits until `fd` takes more bytes, at most `timeout`; `stopped` when the server's stop_fd fires
+// first (a client that does not read must not hold stop() for a stall bound).
 enum class Writable { ready, timeout, stopped, error };
 Writable wait_writable(int fd, std::chrono::milliseconds timeout, int stop_fd = -1) {
   pollfd p[2] = {{fd, POLLOUT, 0}, {stop_fd, POLLIN, 0}};  // poll() skips a negative fd
@@ -50,9 +51,16 @@ Writable wait_writable(int fd, std::chrono::milliseconds timeout, int stop_fd = 
   }
 }
 
-// Writes all of `data`, or gives up when one wait exceeds `timeout`, `deadline` passes or (with a
-// stop_fd) the server stops while the peer is not reading. Adds the bytes sent to `*sent_bytes`.
-SendEnd send_all(int fd, const char* data, std::size_t size, std::chrono::milliseconds timeout,
+// How often a wait for room looks whether the peer took bytes: a stall is seen at most this late.
+constexpr std::chrono::milliseconds kProgressCheck{100};
+
+// Writes all of `data`, or gives up when the peer takes no byte for `stall` (progress.since
+// onwards), `deadline` passes or (with a stop_fd) the server stops while the peer is not reading.
+// The wait is not for POLLOUT alone: Linux raises it only once the free send space is half of
+// what is queued, so with a full 4 MB autotuned send buffer the peer must take ~1.3 MB first,
+// and a client steadily taking 200 kB/s would look stalled for 6 s.
+SendEnd send_all(int fd, const char* data, std::size_t size, PeerProgress& progress,
+                 std::chrono::milliseconds stall,
                  Clock::time_point deadline = Clock::time_point::max(), int stop_fd = -1,
                  std::size_t* sent_bytes = nullptr) {
   std::size_t sent = 0;
@@ -67,19 +75,22 @@ SendEnd send_all(int fd, const char* data, std::size_t size, std::chrono::millis
     const ssize_t n = ::send(fd, data + sent, size - sent, MSG_NOSIGNAL);
     if (n > 0) {
       sent += static_cast<std::size_t>(n);
+      progress.handed(static_cast<std::size_t>(n), Clock::now());
     } else if (n < 0 && errno == EINTR) {
       continue;
     } else if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
       const auto now = Clock::now();
+      progress.look(fd, now);
       if (now >= deadline) return SendEnd::past_deadline;
-      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - now);
-      const auto wait = std::min(timeout, left + std::chrono::milliseconds(1));
+      if (now - progress.since() >= stall) return SendEnd::stalled;
+      const auto until = std::min(deadline, progress.since() + stall);
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(until - now);
+      const auto wait = std::clamp(left + std::chrono::milliseconds(1),
+                                   std::chrono::milliseconds(1), kProgressCheck);
       switch (wait_writable(fd, wait, stop_fd)) {
         case Writable::ready:
+        case Writable::timeout:  // looked at again above
           break;
-        case Writable::timeout:
-          if (wait < timeout) return SendEnd::past_deadline;
-          return SendEnd::stalled;
         case Writable::stopped:
           return SendEnd::stopped;
         case Writable::error:
@@ -164,6 +175,18 @@ bool has_bare_lf(std::string_view text, char before) {
 
 }  // namespace
 
+// ---------------------------------------------------------------- PeerProgress
+
+void PeerProgress::look(int fd, Clock::time_point now) {
+  int queued = 0;  // handed to the kernel, not yet acknowledged by the peer (sent or not)
+  if (::ioctl(fd, SIOCOUTQ, &queued) != 0 || queued < 0) return;
+  const std::size_t taken = handed_ - std::min(static_cast<std::size_t>(queued), handed_);
+  if (taken > taken_) {
+    taken_ = taken;
+    since_ = now;
+  }
+}
+
 // ---------------------------------------------------------------- ConnectionStream
 
 ConnectionStream::ConnectionStream(int fd, const ConnectionLimits& limits, int stop_fd,
@@ -183,6 +206,7 @@ void ConnectionStream::begin_request() {
   header_deadline_ = Clock::now() + limits_.header_timeout;
   reply_deadline_.reset();
   unbounded_reply_ = false;
+  stall_timeout_ = limits_.write_timeout;
   reply_bytes_ = 0;
 }
 
@@ -215,15 +239,21 @@ bool ConnectionStream::is_readable() const {
   return wait_readable(Clock::now() + limits_.read_timeout) == Wait::ready;
 }
 
+// httplib asks before each piece of a streamed reply; write() waits for room itself, bounded by
+// the peer's progress, so a wait here (for POLLOUT alone) would bound the wrong thing.
 bool ConnectionStream::is_writable() const {
-  return !rejected() && wait_writable(fd_, limits_.write_timeout, stop_fd_) == Writable::ready;
+  return !rejected() && !write_failed();
+}
+
+void ConnectionStream::send_direct(std::string_view reply, std::chrono::milliseconds stall) {
+  progress_.start(Clock::now());
+  send_all(fd_, reply.data(), reply.size(), progress_, stall);
 }
 
 void ConnectionStream::reject(HttpError error, std::string_view message) {
   if (rejected()) return;
   rejected_status_ = http_error(error).status;
-  const std::string reply = direct_response(error, message);
-  send_all(fd_, reply.data(), reply.size(), limits_.write_timeout);
+  send_direct(direct_response(error, message), limits_.write_timeout);
 }
 
 ssize_t ConnectionStream::read(char* ptr, size_t size) {
@@ -345,7 +375,9 @@ ssize_t ConnectionStream::write(const char* ptr, size_t size) {
     reply_deadline_ = Clock::now() + limits_.reply_timeout;
   }
   const auto deadline = unbounded_reply_ ? Clock::time_point::max() : *reply_deadline_;
-  write_end_ = send_all(fd_, ptr, size, limits_.write_timeout, deadline, stop_fd_, &reply_bytes_);
+  if (reply_bytes_ == 0) progress_.start(Clock::now());  // the reply's stall clock starts here
+  write_end_ =
+      send_all(fd_, ptr, size, progress_, stall_timeout_, deadline, stop_fd_, &reply_bytes_);
   return write_failed() ? -1 : static_cast<ssize_t>(size);
 }
 
@@ -359,7 +391,7 @@ std::optional<ConnectionStream::LogLine> ConnectionStream::write_failure() const
   const auto ms = [](std::chrono::milliseconds t) { return std::to_string(t.count()) + " ms"; };
   switch (write_end_) {
     case SendEnd::stalled:
-      return LogLine{4, reset + "the client took none of it for " + ms(limits_.write_timeout)};
+      return LogLine{4, reset + "the client took none of it for " + ms(stall_timeout_)};
     case SendEnd::past_deadline:
       return LogLine{4, reset + "not read whole within " + ms(limits_.reply_timeout)};
     case SendEnd::stopped:
@@ -524,7 +556,7 @@ void ConnectionServer::dispatch(std::unique_ptr<Connection> conn) {
   }
   ++counters_.refused_busy;
   const std::string reply = direct_response(HttpError::busy);
-  send_all(conn->stream.fd(), reply.data(), reply.size(), std::chrono::milliseconds(100));
+  conn->stream.send_direct(reply, std::chrono::milliseconds(100));
   if (direct_reply_) direct_reply_(http_error(HttpError::busy).status);
   close_connection(std::move(conn), false);
 }
@@ -667,7 +699,7 @@ void ConnectionServer::run() {
         ++counters_.header_timeout;
         const std::string reply =
             direct_response(HttpError::request_timeout, "request headers not received in time");
-        send_all(conn.stream.fd(), reply.data(), reply.size(), std::chrono::milliseconds(50));
+        conn.stream.send_direct(reply, std::chrono::milliseconds(50));
         if (direct_reply_) direct_reply_(http_error(HttpError::request_timeout).status);
         close_connection(std::move(idle[i]), false);
       } else if (!conn.partial && now >= conn.idle_deadline) {

@@ -61,7 +61,7 @@ struct ConnectionLimits {
   std::size_t keep_alive_max_requests = 100;
   std::chrono::milliseconds header_timeout{5000};  // whole request line + headers
   std::chrono::milliseconds read_timeout{5000};    // each read of a body
-  std::chrono::milliseconds write_timeout{5000};   // each write
+  std::chrono::milliseconds write_timeout{5000};   // the client takes no byte of a reply for this
   std::chrono::milliseconds reply_timeout{30000};  // a whole reply (not /events) to a slow reader
   std::chrono::milliseconds keep_alive_timeout{5000};
 };
@@ -84,10 +84,30 @@ struct ConnectionCounters {
 // How a write of a reply ended.
 enum class SendEnd {
   sent,           // every byte
-  stalled,        // the client took nothing for one whole write_timeout
+  stalled,        // the client took no byte for the reply's stall bound
   past_deadline,  // the reply was not done within reply_timeout
   stopped,        // the server stops and the client was not reading
   peer_gone,      // the client reset or closed the connection
+};
+
+// How much of what a connection handed the kernel its peer has taken (acknowledged): what send()
+// took minus what the kernel still holds (SIOCOUTQ). A stall bound counts from since().
+class PeerProgress {
+ public:
+  void start(Clock::time_point now) { since_ = now; }
+  void handed(std::size_t bytes, Clock::time_point now) {
+    handed_ += bytes;
+    since_ = now;
+  }
+  // Reads the kernel's queue of `fd`: if the peer took bytes since the last look, since() = now.
+  void look(int fd, Clock::time_point now);
+  // The last time the peer took bytes, send() took some, or start().
+  Clock::time_point since() const { return since_; }
+
+ private:
+  std::size_t handed_ = 0;  // bytes send() took, over the connection's life
+  std::size_t taken_ = 0;   // of those, acknowledged by the peer at the last look
+  Clock::time_point since_ = Clock::now();
 };
 
 // The httplib::Stream of one connection: buffered reads with limits, writes with a timeout.
@@ -114,8 +134,14 @@ class ConnectionStream final : public httplib::Stream {
   // The request line and headers of this request as read (httplib drops some header lines).
   std::string_view head() const { return head_; }
   // The reply now being written may take longer than reply_timeout (an event stream, a streamed
-  // download); each write still has write_timeout.
-  void allow_unbounded_reply() { unbounded_reply_ = true; }
+  // download); it is still reset once the client takes no byte of it for `stall_timeout`.
+  void allow_unbounded_reply(std::chrono::milliseconds stall_timeout) {
+    unbounded_reply_ = true;
+    stall_timeout_ = stall_timeout;
+  }
+  // Writes a whole reply the layer makes itself (408/414/431/503), giving up once the client
+  // takes no byte of it for `stall`.
+  void send_direct(std::string_view reply, std::chrono::milliseconds stall);
   // Timed out or reset: abort the socket.
   bool write_failed() const { return write_end_ != SendEnd::sent; }
   // Why this request's reply was reset, for the log with its syslog priority; nullopt if not.
@@ -168,6 +194,8 @@ class ConnectionStream final : public httplib::Stream {
   int rejected_status_ = 0;  // the status the stream answered with, 0 = none
   std::optional<Clock::time_point> reply_deadline_;  // from the reply's first write
   bool unbounded_reply_ = false;
+  std::chrono::milliseconds stall_timeout_{};  // of this request's reply (write_timeout or longer)
+  PeerProgress progress_;
   SendEnd write_end_ = SendEnd::sent;  // of this request's last write
   std::size_t reply_bytes_ = 0;        // of this request's reply written so far
   char buffer_[4096];
