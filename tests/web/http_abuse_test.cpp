@@ -286,34 +286,31 @@ TEST_F(HttpAbuseTest, PartialPipelinedRequestTimesOutWithoutAWorker) {
               ms_since(start));
 }
 
-TEST_F(HttpAbuseTest, SlowReaderCannotHoldAWorker) {
+// A client taking ~10 kB/s keeps its download: the stall bound counts from the last byte it took,
+// not from the last POLLOUT (Linux raises that only once a third of the send buffer is free).
+// Its download slot leaves /status a worker meanwhile, and it gets the reply whole.
+TEST_F(HttpAbuseTest, SlowReaderKeepsItsDownloadAndStatusStillFindsAWorker) {
   ServerOptions options;
-  options.worker_threads = 1;
-  options.write_timeout = 300ms;  // so a whole reply gets 1.8 s
+  options.worker_threads = 3;  // one download, one /events stream, one left for /status
+  // Well above the time the reader takes to free a TCP window's step (~4 KiB of its 4 KiB buffer).
+  options.download_stall_timeout = 2000ms;
+  std::mutex mutex;
+  std::vector<std::string> lines;
+  options.log = [&](int, const std::string& line) {
+    std::lock_guard lock(mutex);
+    lines.push_back(line);
+  };
   RunningServer server(service, options);
-  const std::size_t size = 32 * 1024 * 1024;
+  const std::size_t size = 4 * 1024 * 1024;
   service.set_samples_bytes(size);
   RawConnection slow(server.port(), 4096);
   slow.send(request_text("GET", "/samples"));
   const auto start = Clock::now();
-  // Meanwhile /status needs the only worker.
-  double status_ms = 0;
-  int status_code = 0;
-  std::atomic<std::size_t> received{0};
-  std::thread status_client([&] {
-    // Once the reply to the slow reader is under way, its worker is the one writing it.
-    ASSERT_TRUE(wait_for([&] { return received > 0; }, 10'000ms))
-        << "the reply to the slow reader never started";
-    const auto asked = Clock::now();
-    RawConnection conn(server.port());
-    conn.send(request_text("GET", "/status"));
-    status_code = conn.read_reply(8000ms).status;
-    status_ms = ms_since(asked);
-  });
-  // Reads 1 KiB every 100 ms: each single write wait stays under write_timeout. The pause is the
-  // slow reader's pace, which is the abuse, not a wait for the server.
+  // Reads 1 KiB every 100 ms for 3 stall bounds. The pause is the slow reader's pace, which is
+  // what is tested, not a wait for the server.
+  std::string got;
   bool closed = false;
-  while (!closed && ms_since(start) < 10000) {
+  while (!closed && ms_since(start) < 6000) {
     char chunk[1024];
     pollfd p{slow.fd(), POLLIN, 0};
     if (::poll(&p, 1, 100) > 0) {
@@ -321,20 +318,29 @@ TEST_F(HttpAbuseTest, SlowReaderCannotHoldAWorker) {
       if (n <= 0) {
         closed = true;
       } else {
-        received += static_cast<std::size_t>(n);
+        got.append(chunk, static_cast<std::size_t>(n));
       }
     }
     std::this_thread::sleep_for(100ms);  // the slow reader's pace (above), not a wait
   }
-  const double dropped_ms = ms_since(start);
-  status_client.join();
-  EXPECT_TRUE(closed) << "a slow reader kept the reply (and the only worker) going";
-  EXPECT_LT(received, size);
-  EXPECT_EQ(status_code, 200) << "the only worker stayed busy with the slow reader";
+  const double kept_ms = ms_since(start);
+  EXPECT_FALSE(closed) << "reset after " << got.size() << " bytes although it kept reading";
+  const auto asked = Clock::now();
+  EXPECT_EQ(http(server.port(), "GET", "/status").status, 200);
+  const double status_ms = ms_since(asked);
+  // The rest at full speed: the reply is whole, its final chunk included.
+  const bool ended = slow.read_until(
+      [](const std::string& rest) { return rest.ends_with("\r\n0\r\n\r\n"); }, 30'000ms);
+  got += slow.buffer();
+  EXPECT_TRUE(ended);
+  EXPECT_TRUE(got.ends_with("\r\n0\r\n\r\n")) << "cut after " << got.size() << " bytes";
+  EXPECT_GT(got.size(), size);
   std::printf(
-      "[ measured ] slow reader reset after %.0f ms having read %zu of %zu bytes; "
-      "/status waiting behind it answered in %.0f ms\n",
-      dropped_ms, received.load(), size, status_ms);
+      "[ measured ] a 10 kB/s reader kept its download for %.0f ms (stall bound 2000 ms); "
+      "/status beside it answered in %.0f ms\n",
+      kept_ms, status_ms);
+  std::lock_guard lock(mutex);
+  for (const auto& line : lines) EXPECT_EQ(line.find("reset"), std::string::npos) << line;
 }
 
 TEST_F(HttpAbuseTest, ConnectionsBeyondTheLimitAreClosedAndServiceRecovers) {

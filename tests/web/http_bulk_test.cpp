@@ -33,8 +33,8 @@ double percentile(std::vector<double> values, double p) {
 TEST_F(HttpBulkTest, DownloadsNobodyReadsLeaveStatusHealthAndMetricsAnswering) {
   ServerOptions options;  // 8 workers, 4 of them for /events: 2 downloads at a time
   // Longer than the test: were the downloads holding every worker, /status would wait past its
-  // deadline below instead of being freed by a write timeout.
-  options.write_timeout = 120'000ms;
+  // deadline below instead of being freed by the stall bound.
+  options.download_stall_timeout = 120'000ms;
   RunningServer server(service, options);
   service.set_samples_bytes(32 * 1024 * 1024);  // far more than 4 KiB windows and socket buffers
   std::vector<std::unique_ptr<RawConnection>> downloads;
@@ -130,7 +130,7 @@ TEST_F(HttpBulkTest, ADownloadReadWholeHasGivenItsSlotBackBeforeTheNextOneAsks) 
 TEST_F(HttpBulkTest, ExportsShareTheDownloadLimitAndAreWrittenWhole) {
   ServerOptions options;
   options.max_bulk_replies = 1;
-  options.write_timeout = 120'000ms;
+  options.download_stall_timeout = 120'000ms;
   RunningServer server(service, options);
   service.set_samples_bytes(32 * 1024 * 1024);
   auto download = std::make_unique<RawConnection>(server.port(), 4096);
@@ -160,7 +160,7 @@ TEST_F(HttpBulkTest, ExportsShareTheDownloadLimitAndAreWrittenWhole) {
 TEST_F(HttpBulkTest, StopResetsAReplyNobodyReads) {
   ServerOptions options;
   // Without the stop reaching the blocked write, stop() would wait this long for it.
-  options.write_timeout = 60'000ms;
+  options.download_stall_timeout = 60'000ms;
   auto server = std::make_unique<RunningServer>(service, options);
   service.set_samples_bytes(32 * 1024 * 1024);
   RawConnection reader(server->port(), 4096);
@@ -219,6 +219,7 @@ class PacedSamplesService : public RecordingService {
 TEST(HttpDownloadTime, AStreamedReplyThatKeepsGoingOutlastsTheWholeReplyBound) {
   ServerOptions options;
   options.write_timeout = 500ms;  // 3 s for a whole reply made at once
+  options.download_stall_timeout = 500ms;
   PacedSamplesService service(3500ms);
   std::mutex mutex;
   std::vector<std::string> lines;
@@ -246,12 +247,12 @@ TEST(HttpDownloadTime, AStreamedReplyThatKeepsGoingOutlastsTheWholeReplyBound) {
   for (const auto& line : lines) EXPECT_EQ(line.find("reset"), std::string::npos) << line;
 }
 
-// A client that stops reading still loses its download after one write_timeout, and the log
-// says which reply, after how much and why.
-TEST(HttpDownloadTime, AReplyNobodyReadsIsResetAfterOneWriteTimeoutAndLogged) {
+// A client that stops reading still loses its download once it has taken no byte for the stall
+// bound, and the log says which reply, after how much and why.
+TEST(HttpDownloadTime, AReplyNobodyReadsIsResetAfterTheStallBoundAndLogged) {
   RecordingService service;
   ServerOptions options;
-  options.write_timeout = 300ms;
+  options.download_stall_timeout = 300ms;
   std::mutex mutex;
   std::vector<std::pair<int, std::string>> lines;
   options.log = [&](int priority, const std::string& line) {

@@ -717,10 +717,10 @@ void HttpServer::Impl::apply(const Reply& reply, Response& res) const {
   if (reply.stream) {
     // A download's time is its size over the client's link, so no whole-reply bound: it would
     // cap the session a slow link can fetch (30 s at 4 MB/s is 120 MB of a 284 MB maximum). A
-    // client that stops reading is still reset after write_timeout, and one reading slowly
-    // holds a download slot, which /status, /health and /metrics never wait for.
+    // client that stops taking bytes is reset after download_stall_timeout, and one reading
+    // slowly holds a download slot, which /status, /health and /metrics never wait for.
     if (auto* conn = detail::ConnectionServer::current_connection()) {
-      conn->stream.allow_unbounded_reply();
+      conn->stream.allow_unbounded_reply(options.download_stall_timeout);
     }
     // Chunked: the length is not known until the last piece is made.
     res.set_chunked_content_provider(reply.content_type.empty() ? "text/plain" : reply.content_type,
@@ -1008,7 +1008,8 @@ void HttpServer::Impl::serve_events(Response& res) {
   res.status = 200;
   res.set_header("X-Accel-Buffering", "no");
   if (auto* conn = detail::ConnectionServer::current_connection()) {
-    conn->stream.allow_unbounded_reply();  // a stream lasts; each write still has write_timeout
+    // A stream lasts; a page reads it as it comes, so one taking nothing for write_timeout is gone.
+    conn->stream.allow_unbounded_reply(options.write_timeout);
   }
   const auto interval = std::max(options.events_interval, std::chrono::milliseconds(10));
   res.set_chunked_content_provider(
@@ -1094,8 +1095,9 @@ ServerOptions checked(ServerOptions options) {
   }
   if (options.worker_threads == 0) throw std::invalid_argument("worker_threads must be >= 1");
   if (options.max_connections == 0) throw std::invalid_argument("max_connections must be >= 1");
-  if (options.read_timeout.count() <= 0 || options.write_timeout.count() <= 0) {
-    throw std::invalid_argument("read and write timeouts must be positive");
+  if (options.read_timeout.count() <= 0 || options.write_timeout.count() <= 0 ||
+      options.download_stall_timeout.count() <= 0) {
+    throw std::invalid_argument("read, write and download stall timeouts must be positive");
   }
   return options;
 }

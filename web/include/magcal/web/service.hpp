@@ -96,7 +96,11 @@ struct ServerOptions {
   std::size_t max_body_bytes = 64 * 1024;
   std::size_t worker_threads = 8;
   std::chrono::milliseconds read_timeout{5000};
-  std::chrono::milliseconds write_timeout{5000};
+  std::chrono::milliseconds write_timeout{5000};  // a reply whose client takes no byte of it: reset
+  // The same for a streamed download (/samples, /sessions/{id}/samples). A rate-limited client
+  // is silent far longer between bursts: curl 7.88's --limit-rate reads up to 100 buffers of
+  // min(rate, 100 KiB) at once, then sleeps until its average is back at the rate, up to 100 s.
+  std::chrono::milliseconds download_stall_timeout{120'000};
   std::chrono::milliseconds events_interval{250};  // /events status period
 
   // Connection and request limits (defaults suit a bench rig; web/API.md "Limits" says what
