@@ -269,6 +269,7 @@ magcal::web::ServerOptions server_options_of(const Options& options,
   server_options.port = options.listen_port;
   server_options.token = token;
   server_options.token_ways = kTokenWays;
+  server_options.download_stall_timeout = options.download_stall_timeout;
   // The HTTP layer's lines obey --log-level like ours (its priorities are syslog's, as ours).
   server_options.log = [](int priority, const std::string& line) {
     log::write(static_cast<LogLevel>(std::clamp(priority, 3, 7)), "http: " + line);

@@ -42,6 +42,8 @@ struct Options {
   LogLevel log_level = LogLevel::info;
   std::chrono::milliseconds reconnect_max{2000};  // cap of the reopen backoff
   std::chrono::milliseconds stale_after{2000};    // no frame for this long -> device stale
+  // A download whose client takes no byte for this long is reset (web::ServerOptions').
+  std::chrono::milliseconds download_stall_timeout{120'000};
   std::optional<std::string> config_file;
   // The config file's [acceptance] section: limits every /fit and /verify is judged by (a
   // request's "acceptance" overrides them key by key).

@@ -21,6 +21,7 @@
 #include "daemon_harness.hpp"
 #include "daemon_on.hpp"
 #include "fault_support.hpp"
+#include "process_run.hpp"
 #include "text_files.hpp"
 
 using namespace std::chrono_literals;
@@ -310,4 +311,55 @@ TEST(OlderSessionSamples, AFileRewrittenInPlaceAtTheSameLengthEndsTheReplyCut) {
   EXPECT_EQ(again.status, 200);
   EXPECT_EQ(std::count(again.body.begin(), again.body.end(), '\n'), 300'002);
   EXPECT_NE(again.body, "# chip: hmc5883l\n" + text);
+}
+
+// curl --limit-rate reads in bursts: curl 7.88 takes up to 100 buffers at once, then sleeps until
+// its average is back at the rate, 4 to 10 s at 1 MB/s with nothing taken. Such a client gets the
+// whole file, byte for byte. (Before, the 5 s bound reset it after 12 to 18 MB; so 55 MB here,
+// about 50 s.)
+TEST(OlderSessionSamples, ARateLimitedCurlGetsTheWholeFile) {
+  TempDir state("magcal-older-samples-curl");
+  const auto file = write_two_sessions(state.path(), 1'000'000);
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+  TempDir scratch("magcal-older-samples-curl-out");
+  const auto out = scratch.path() / "samples.csv";
+  const std::string url =
+      "http://127.0.0.1:" + std::to_string(daemon->port()) + "/sessions/20261201-120000-1/samples";
+  const auto begun = std::chrono::steady_clock::now();
+  const RunResult curl = run(
+      {"/usr/bin/curl", "-sS", "--fail-with-body", "--limit-rate", "1M", "-o", out.string(), url},
+      scratch.path(), 120s);
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - begun).count();
+  EXPECT_EQ(curl.exit_code, 0) << curl.err << daemon->log_text();
+  const std::string got = read_text(out);
+  EXPECT_TRUE(got == "# chip: hmc5883l\n" + read_text(file))
+      << "the file's rows, byte for byte: " << got.size() << " bytes came";
+  EXPECT_EQ(daemon->log_text().find("reset after"), std::string::npos) << daemon->log_text();
+  std::printf("[ measured ] curl --limit-rate 1M took %zu bytes in %.1f s\n", got.size(), seconds);
+}
+
+// A client that takes nothing is still reset once the stall bound passes, and logged.
+TEST(OlderSessionSamples, AClientThatTakesNothingIsResetAfterTheStallBound) {
+  TempDir state("magcal-older-samples-dead");
+  write_two_sessions(state.path(), 300'000);
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {"--download-stall-timeout", "1"}, state.path());
+  // Takes the first 64 KiB and then nothing: raw_get reads on only once the daemon lets go.
+  const std::string raw =
+      raw_get(daemon->port(), "/sessions/20261201-120000-1/samples", 65536, [&] {
+        EXPECT_TRUE(wait_until(
+            [&] {
+              return daemon->log_text().find("the client took none of it for 1000 ms") !=
+                     std::string::npos;
+            },
+            30s))
+            << daemon->log_text();
+      });
+  EXPECT_FALSE(decode_chunked(raw).complete) << "a reset reply must not end as if whole";
+  EXPECT_NE(
+      daemon->log_text().find("reply to GET /sessions/20261201-120000-1/samples reset after "),
+      std::string::npos)
+      << daemon->log_text();
 }
