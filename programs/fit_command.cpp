@@ -25,6 +25,7 @@
 #include "magcal/fit/fit.hpp"
 #include "magcal/input/sample_file.hpp"
 #include "magcal/protocol/decoder.hpp"
+#include "magcal/report/fit_request.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 #include "sample_chip.hpp"
@@ -128,8 +129,8 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
          [](O& o, V v) {
            o.fit.field = parse_positive_number(v);
            // As magcald's /fit: K scales with 1/field, and outside this a C float cannot hold it.
-           if (*o.fit.field < 1e-3 || *o.fit.field > 1e6)
-             throw std::invalid_argument("is not from 0.001 to 1000000");
+           if (!report::valid_target_field(*o.fit.field))
+             throw std::invalid_argument("is not " + report::target_field_rule());
          }},
         {{"columns", "a,b,c", "the first three numeric columns",
           "the three columns holding x,y,z: 1-based indices or header names, e.g. 4,5,6 or "

@@ -35,6 +35,7 @@
 #include "magcal/cli/daemon_rows.hpp"
 #include "magcal/cli/option_table.hpp"
 #include "magcal/report/acceptance.hpp"
+#include "magcal/report/fit_request.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/start_request.hpp"
 #include "magcal/web/json_text.hpp"
@@ -176,7 +177,13 @@ const std::vector<cli::Option<RunOptions>>& run_options() {
            if (!parsed.error.empty()) throw std::invalid_argument(parsed.error);
            o.fit_body = std::move(parsed.value);
            if (!o.fit_body.is_object()) throw std::invalid_argument("is not a JSON object");
-           // The daemon's own check of the limits, here rather than after a whole rotation.
+           // The daemon's own reading of the body and of its limits, here rather than after a
+           // whole rotation.
+           try {
+             report::parse_fit_request(o.fit_body);
+           } catch (const report::FitRequestError& error) {
+             throw std::invalid_argument(std::string("is refused by POST /fit: ") + error.what());
+           }
            if (o.fit_body.contains("acceptance") && !o.fit_body["acceptance"].is_null()) {
              try {
                report::merge_acceptance_json({}, o.fit_body["acceptance"]);

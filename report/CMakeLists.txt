@@ -4,7 +4,8 @@ add_library(magcal_report STATIC
   src/exports.cpp
   src/acceptance.cpp
   src/verification_json.cpp
-  src/start_request.cpp)
+  src/start_request.cpp
+  src/fit_request.cpp)
 target_include_directories(magcal_report PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(magcal_report
   PUBLIC magcal_fit magcal_units nlohmann_json::nlohmann_json

@@ -13,6 +13,7 @@
 #include "magcal/fit/fit.hpp"
 #include "magcal/fit/verify.hpp"
 #include "magcal/input/sample_file.hpp"
+#include "magcal/report/fit_request.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/start_request.hpp"
 #include "magcal/report/verification.hpp"
@@ -56,10 +57,6 @@ std::optional<Reply> unknown_key(const json& body, std::initializer_list<const c
   }
   return std::nullopt;
 }
-
-// Range of a target field magnitude in /fit (user's unit).
-constexpr double kMinTargetField = 1e-3;
-constexpr double kMaxTargetField = 1e6;
 
 bool positive_finite(const json& value) {
   return value.is_number() && std::isfinite(value.get<double>()) && value.get<double>() > 0;
@@ -134,44 +131,6 @@ Reply DaemonService::stop_session() {
   return json_reply(200, std::move(*session));
 }
 
-std::optional<Reply> DaemonService::fit_request(const json& body, fit::FitOptions& options,
-                                                std::optional<Unit>& units) const {
-  if (body.is_null()) return std::nullopt;
-  if (!body.is_object())
-    return api_error(400, ApiError::bad_request, "the body must be a JSON object");
-  if (auto error = unknown_key(body, {"model", "form", "field", "units", "acceptance", "prior"}))
-    return *error;
-  if (body.contains("units") && !body["units"].is_null()) {
-    units = body["units"].is_string() ? parse_unit(body["units"].get<std::string>()) : std::nullopt;
-    if (!units || *units == Unit::unknown)
-      return api_error(400, ApiError::bad_request, "units must be one of " + unit_names());
-  }
-  if (body.contains("model") && !body["model"].is_null()) {
-    const auto model = body["model"].is_string()
-                           ? fit::parse_model(body["model"].get<std::string>())
-                           : std::nullopt;
-    if (!model)
-      return api_error(400, ApiError::bad_request, "model must be one of " + fit::model_names());
-    options.model = *model;
-  }
-  if (body.contains("form") && !body["form"].is_null()) {
-    const auto form =
-        body["form"].is_string() ? fit::parse_form(body["form"].get<std::string>()) : std::nullopt;
-    if (!form)
-      return api_error(400, ApiError::bad_request, "form must be one of " + fit::form_names());
-    options.form = *form;
-  }
-  if (body.contains("field") && !body["field"].is_null()) {
-    // K scales with 1/field: outside this range its entries leave what a float (the C
-    // export) or the result's 9 significant digits can carry.
-    if (!positive_finite(body["field"]) || body["field"].get<double>() < kMinTargetField ||
-        body["field"].get<double>() > kMaxTargetField)
-      return api_error(400, ApiError::bad_request, "field must be a number from 0.001 to 1000000");
-    options.field = body["field"].get<double>();
-  }
-  return std::nullopt;
-}
-
 std::optional<Reply> DaemonService::fit_units(const std::string& session_id, Unit stored,
                                               std::optional<Unit> requested, Unit& units) const {
   if (!requested) {
@@ -209,20 +168,27 @@ std::optional<Reply> DaemonService::fit_units(const std::string& session_id, Uni
 }
 
 Reply DaemonService::fit(const json& body) {
+  report::FitRequest request;
+  try {
+    request = report::parse_fit_request(body);
+  } catch (const report::FitRequestError& error) {
+    return api_error(400, ApiError::bad_request, error.what());
+  }
   fit::FitOptions options;
-  std::optional<Unit> requested_units;
-  if (auto error = fit_request(body, options, requested_units)) return *error;
+  if (request.model) options.model = *request.model;
+  if (request.form) options.form = *request.form;
+  options.field = request.field;
   report::AcceptanceLimits limits;
   if (auto error = request_acceptance(body, report::AcceptanceDocument::fit, limits)) return *error;
   auto snapshot = store_.snapshot();
   if (!snapshot)
     return api_error(409, ApiError::no_session, "there is no session to fit; POST /start first");
   const Unit stored_units = snapshot->unit_or(device_.sample_units());
-  if (auto error = fit_units(snapshot->session_id, stored_units, requested_units, options.units))
+  if (auto error = fit_units(snapshot->session_id, stored_units, request.units, options.units))
     return *error;
   std::optional<report::StoredPrior> prior;
   std::string prior_session;
-  if (auto error = request_prior(body, options.units, prior, prior_session)) return *error;
+  if (auto error = request_prior(request.prior, options.units, prior, prior_session)) return *error;
   if (auto refused =
           convert_samples(snapshot->samples, stored_units, options.units, snapshot->session_id))
     return *refused;

@@ -77,9 +77,6 @@ class DaemonService final : public web::Service {
   // could not take from memory; null, logged, when the file does not hold them all.
   std::shared_ptr<storage::SamplesReader> rest_from_file(const std::string& id, std::size_t next,
                                                          std::size_t end, const std::string& path);
-  // A /fit body's model, form and field into `options`, its units into `units` (400 if bad).
-  std::optional<web::Reply> fit_request(const nlohmann::json& body, fit::FitOptions& options,
-                                        std::optional<Unit>& units) const;
   // The unit to fit samples stored in `stored` in: the requested one (409 UNITS_UNAVAILABLE if
   // no factor leads there; its advice names an option only when the stored unit is the daemon's
   // own, not for session `session_id` stored in another), else the daemon's, else the stored one.
@@ -100,9 +97,10 @@ class DaemonService final : public web::Service {
   // none, `none_yet` the message for "latest" without any fit (fit_inputs.cpp).
   std::variant<StoredResult, web::Reply> stored_result(const std::string& source,
                                                        const char* none_yet);
-  // The prior a /fit body names ({"prior": "<session id>"|"latest"}): 400 for a bad field, 404
-  // for no such result, 422 for a result that is no prior for a fit in `units` (fit_inputs.cpp).
-  std::optional<web::Reply> request_prior(const nlohmann::json& body, Unit units,
+  // The prior a /fit body names (report::FitRequest::prior, a session id or "latest"; none when
+  // nullopt): 404 for no such result, 422 for a result that is no prior for a fit in `units`
+  // (fit_inputs.cpp).
+  std::optional<web::Reply> request_prior(const std::optional<std::string>& source, Unit units,
                                           std::optional<report::StoredPrior>& prior,
                                           std::string& source_session);
   // Converts a session's samples to the unit of the calibration to apply (`result`'s "units");

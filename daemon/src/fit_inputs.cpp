@@ -30,14 +30,12 @@ std::variant<DaemonService::StoredResult, Reply> DaemonService::stored_result(
   return StoredResult{std::move(*stored), std::move(session_id)};
 }
 
-std::optional<Reply> DaemonService::request_prior(const json& body, Unit units,
+std::optional<Reply> DaemonService::request_prior(const std::optional<std::string>& source,
+                                                  Unit units,
                                                   std::optional<report::StoredPrior>& prior,
                                                   std::string& source_session) {
-  if (!body.is_object() || !body.contains("prior") || body["prior"].is_null()) return std::nullopt;
-  if (!body["prior"].is_string())
-    return api_error(400, ApiError::bad_request,
-                     "prior must be a session id or \"latest\" (the newest fit)");
-  auto stored = stored_result(body["prior"].get<std::string>(), "no fit yet to use as the prior");
+  if (!source) return std::nullopt;
+  auto stored = stored_result(*source, "no fit yet to use as the prior");
   if (auto* refused = std::get_if<Reply>(&stored)) return std::move(*refused);
   source_session = std::get<StoredResult>(stored).session_id;
   try {

@@ -1593,6 +1593,16 @@ TEST_F(Rig, MagcalRunRefusesOptionsItWouldIgnoreOrTheDaemonRefuseBeforeAnySessio
       {{"--timeout", "0"}, "--timeout '0' must be a number in (0, 604800]"},
       {{"--fit-body", R"({"model":"full","model":"offset"})"},
        "gives the key 'model' twice in one object"},
+      // What POST /fit would refuse after the rotation, read by the daemon's own parse.
+      {{"--fit-body", R"({"model":"bogus"})"},
+       "is refused by POST /fit: model must be one of auto, offset, diagonal, full"},
+      {{"--fit-body", R"({"modle":"full"})"}, "is refused by POST /fit: unknown field 'modle'"},
+      {{"--fit-body", R"({"form":"lower"})"},
+       "is refused by POST /fit: form must be one of symmetric, upper"},
+      {{"--fit-body", R"({"field":0})"},
+       "is refused by POST /fit: field must be a number from 0.001 to 1000000"},
+      {{"--fit-body", R"({"units":"furlongs"})"}, "is refused by POST /fit: units must be one of"},
+      {{"--fit-body", R"({"prior":3})"}, "is refused by POST /fit: prior must be a session id"},
   };
   for (const auto& [options, said] : cases) {
     std::vector<std::string> extra = options;
