@@ -80,6 +80,7 @@ struct FitCommandOptions {
   std::string prior;                   // path of an earlier result JSON, empty for none
   std::optional<protocol::Chip> chip;  // --chip: as the file's "# chip: C (configured)" line
   bool low_memory = false;  // read the file again for each pass of the fit instead of holding it
+  std::vector<std::string> shape_options;  // --model and --form as given: a prior decides both
   bool help = false;
 };
 
@@ -118,12 +119,14 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
            const auto model = fit::parse_model(v);
            if (!model) throw std::invalid_argument("is not one of " + fit::model_names());
            o.fit.model = *model;
+           o.shape_options.push_back("--model");
          }},
         {{"form", "F", "symmetric: K adds no rotation", "symmetric or upper (upper-triangular K)"},
          [](O& o, V v) {
            const auto form = fit::parse_form(v);
            if (!form) throw std::invalid_argument("is not one of " + fit::form_names());
            o.fit.form = *form;
+           o.shape_options.push_back("--form");
          }},
         {{"field", "F", "1", "scale K so the calibrated field has magnitude F (0.001 to 1000000)"},
          [](O& o, V v) {
@@ -156,9 +159,10 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
            o.format = *format;
          }},
         {{"prior", "R.json", "",
-          "keep K from an earlier full calibration (its result JSON) and fit only b and the field "
-          "scale: a quick re-check from a small rotation; a prior the samples no longer fit is "
-          "reported (PRIOR_MISMATCH, poor)"},
+          "keep K from an earlier full or diagonal calibration (its result JSON) and fit only b "
+          "and the field scale: a quick re-check from a small rotation; the result has the "
+          "prior's model and form (not with --model or --form); a prior the samples no longer "
+          "fit is reported (PRIOR_MISMATCH, poor)"},
          [](O& o, V v) {
            if (v.empty()) throw std::invalid_argument("is not a file name");
            o.prior = v;
@@ -211,6 +215,9 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
         "--low-memory reads FILE again for each pass of the fit, and stdin cannot be read again");
   if (options.low_memory && !options.prior.empty())
     throw cli::UsageError("--low-memory cannot be used with --prior (its fit holds the samples)");
+  if (!options.prior.empty() && !options.shape_options.empty())
+    throw cli::UsageError(options.shape_options.front() +
+                          " does not apply with --prior: " + report::prior_keeps_shape_reason());
   // Refused, not dropped, as magcald's /result refuses ?driver= without an autopilot format: an
   // option the output does not use would read as if it had been taken.
   if (const std::string why = unused_export_options(options.format, options.export_options);

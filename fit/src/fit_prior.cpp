@@ -28,6 +28,11 @@ bool is_upper_triangular(const Eigen::Matrix3d& K) {
   return K(1, 0) == 0 && K(2, 0) == 0 && K(2, 1) == 0;
 }
 
+bool is_diagonal(const Eigen::Matrix3d& K) {
+  return K(0, 1) == 0 && K(0, 2) == 0 && K(1, 0) == 0 && K(1, 2) == 0 && K(2, 0) == 0 &&
+         K(2, 1) == 0;
+}
+
 bool is_symmetric(const Eigen::Matrix3d& K) {
   return (K - K.transpose()).cwiseAbs().maxCoeff() <= 1e-9 * K.cwiseAbs().maxCoeff();
 }
@@ -105,7 +110,8 @@ FitResult result_from_sphere(const FitResult& y, const Prior& prior, double targ
   const double scale = y.field_radius;  // s, in the prior's calibrated units (1 = unchanged)
   const Eigen::Matrix3d L = prior.K / prior.target_field;
   FitResult r;
-  r.model = Model::full;
+  // K is the prior's scaled, so it keeps the prior's shape: diagonal stays diagonal.
+  r.model = is_diagonal(prior.K) ? Model::diagonal : Model::full;
   r.form = is_upper_triangular(prior.K) && !is_symmetric(prior.K) ? Form::upper : Form::symmetric;
   r.K = prior.K * (target / (prior.target_field * scale));
   r.b = L.inverse() * y.b;

@@ -30,6 +30,11 @@ std::string target_field_rule() {
   return "a number from 0.001 to 1000000";
 }
 
+std::string prior_keeps_shape_reason() {
+  return "the prior's K is kept and only b and the field scale are fitted, so the result has the "
+         "prior's model and form";
+}
+
 FitRequest parse_fit_request(const json& body) {
   FitRequest request;
   if (body.is_null()) return request;
@@ -65,6 +70,10 @@ FitRequest parse_fit_request(const json& body) {
     request.prior = string_of(body["prior"]);
     if (!request.prior)
       throw FitRequestError("prior must be a session id or \"latest\" (the newest fit)");
+    for (const char* key : {"model", "form"})
+      if (given(body, key))
+        throw FitRequestError(std::string(key) +
+                              " does not apply with a prior: " + prior_keeps_shape_reason());
   }
   if (body.contains("acceptance")) request.acceptance = body["acceptance"];
   return request;

@@ -119,6 +119,32 @@ TEST(Prior, AChangedSoftIronIsDetectedAndReported) {
   EXPECT_EQ(detected, 10);
 }
 
+// The result's K is the prior's scaled, so its model is the prior's: a diagonal prior's result
+// is labelled diagonal (an export reads the label), a full prior's full.
+TEST(Prior, TheResultHasThePriorsModel) {
+  Truth diagonal;
+  diagonal.K = Eigen::Vector3d(1.0 / 300, 1.0 / 250, 1.0 / 280).asDiagonal();
+  FitOptions options;
+  options.model = Model::diagonal;
+  const FitOutcome fitted = fit_calibration(generate_samples(diagonal, 5000, 1.0, 90), options);
+  ASSERT_TRUE(fitted.ok());
+  ASSERT_EQ(fitted.result->model, Model::diagonal);
+  Prior prior;
+  prior.K = fitted.result->K;
+  prior.K_stddev = fitted.result->K_stddev;
+  prior.target_field = fitted.result->target_field;
+  prior.noise_sigma = fitted.result->noise_sigma;
+  const FitOutcome checked = fit_with_prior(small_cap(diagonal, 60, 3000, 91), prior, FitOptions{});
+  ASSERT_TRUE(checked.ok());
+  EXPECT_EQ(checked.result->model, Model::diagonal);
+  EXPECT_TRUE(checked.result->K.isDiagonal(0));
+
+  const FitOutcome full =
+      fit_with_prior(small_cap(Truth{}, 60, 3000, 92), prior_from_full_sphere(Truth{}, 93), {});
+  ASSERT_TRUE(full.ok());
+  EXPECT_EQ(full.result->model, Model::full);
+}
+
 TEST(Prior, ABrokenPriorIsRefused) {
   const auto samples = small_cap(Truth{}, 30, 1000, 3);
   Prior singular;

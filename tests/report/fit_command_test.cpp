@@ -648,6 +648,33 @@ TEST_F(FitCommand, APriorFromAResultJsonIsReadAndKeepsItsK) {
   EXPECT_NEAR(r["verification"]["radius"].get<double>(), 1.0, kUnitRadiusTolerance);
 }
 
+// The re-check's result has the prior's model (an export prints it), and the options a prior
+// decides, --model and --form, are a usage error saying why, not dropped with exit 0.
+TEST_F(FitCommand, APriorsResultHasItsModelAndRefusesTheOptionsItDecides) {
+  for (const char* model : {"diagonal", "full"}) {
+    const RunResult fitted = run({"--model", model, kBazhin});
+    ASSERT_EQ(fitted.exit_status, 0) << fitted.err;
+    const fs::path prior = write_file(std::string(model) + ".json", fitted.out);
+    const RunResult recheck = run({"--prior", prior.string(), kBazhin});
+    ASSERT_EQ(recheck.exit_status, 0) << recheck.err;
+    EXPECT_EQ(json::parse(recheck.out)["calibration"]["model"], model);
+  }
+  const std::string prior = (dir_ / "diagonal.json").string();
+  for (const std::vector<std::string>& options : {std::vector<std::string>{"--model", "offset"},
+                                                  {"--form", "upper"},
+                                                  {"--model", "auto"},
+                                                  {"--form", "upper", "--model", "offset"}}) {
+    std::vector<std::string> args = options;
+    args.insert(args.end(), {"--prior", prior, kBazhin});
+    const RunResult r = run(args);
+    EXPECT_EQ(r.exit_status, 2) << r.err;
+    EXPECT_NE(r.err.find(options[0] + " does not apply with --prior: the prior's K is kept"),
+              std::string::npos)
+        << r.err;
+    EXPECT_TRUE(r.out.empty()) << r.out;
+  }
+}
+
 // The ck-explorer capture (gauss) with its magnetometer columns times `factor`: the same
 // rotation in mG (1000) or uT (100).
 std::string scaled_ck_explorer(double factor) {

@@ -1603,6 +1603,8 @@ TEST_F(Rig, MagcalRunRefusesOptionsItWouldIgnoreOrTheDaemonRefuseBeforeAnySessio
        "is refused by POST /fit: field must be a number from 0.001 to 1000000"},
       {{"--fit-body", R"({"units":"furlongs"})"}, "is refused by POST /fit: units must be one of"},
       {{"--fit-body", R"({"prior":3})"}, "is refused by POST /fit: prior must be a session id"},
+      {{"--fit-body", R"({"prior":"latest","form":"upper"})"},
+       "is refused by POST /fit: form does not apply with a prior"},
   };
   for (const auto& [options, said] : cases) {
     std::vector<std::string> extra = options;

@@ -516,6 +516,31 @@ TEST_F(Fleet, FitWithAPriorKeepsTheEarlierShapeAndReportsAPriorThatNoLongerFits)
             std::string::npos);
 }
 
+// A fit with a prior keeps the prior's K, so its result has the prior's model; a model or a
+// form beside a prior would be dropped, so it is a 400 saying why.
+TEST_F(Fleet, FitWithAPriorHasThePriorsModelAndRefusesAModelOrFormBesideIt) {
+  auto d = daemon("sim:rate=500,seed=52");
+  const std::string id = collect(*d, 3000);
+  for (const char* model : {"diagonal", "full"}) {
+    ASSERT_EQ(d->post("/fit", json{{"model", model}}.dump()).status, 200);
+    const auto checked = d->post("/fit", json{{"prior", "latest"}}.dump());
+    ASSERT_EQ(checked.status, 200) << checked.body;
+    EXPECT_EQ(checked.json()["calibration"]["model"], model) << checked.body;
+    EXPECT_EQ(checked.json()["prior"]["session_id"], id);
+  }
+  for (const json& extra : {json{{"model", "offset"}}, json{{"form", "upper"}},
+                            json{{"model", "full"}, {"form", "symmetric"}}}) {
+    json body = extra;
+    body["prior"] = "latest";
+    const auto refused = d->post("/fit", body.dump());
+    EXPECT_EQ(refused.status, 400) << refused.body;
+    const std::string key = extra.contains("model") ? "model" : "form";
+    EXPECT_NE(refused.body.find(key + " does not apply with a prior: the prior's K is kept"),
+              std::string::npos)
+        << refused.body;
+  }
+}
+
 TEST_F(Fleet, RunUntilPassStopsAtTheFirstPass) {
   auto d = daemon("sim:rate=500,seed=51");
   const auto r = run(run_args(*d, {"--until-pass", "--attempts", "3", "--until-coverage", "0.8",

@@ -23,6 +23,10 @@ bool valid_target_field(double field);
 // What a target field must be, completing "field must be ...".
 std::string target_field_rule();
 
+// Why a model or a form is no option beside a prior, completing "... does not apply with a
+// prior: ...": the prior's K is kept, so the result has the prior's model and form.
+std::string prior_keeps_shape_reason();
+
 // A body's fields; each nullopt when absent or null.
 struct FitRequest {
   std::optional<fit::Model> model;
@@ -40,8 +44,9 @@ class FitRequestError : public std::invalid_argument {
 };
 
 // The request of a /fit body: null is the empty request. Throws FitRequestError for a body that
-// is not an object, an unknown key (a typo must not silently mean the default) or a bad value.
-// The acceptance limits are read by acceptance.hpp, against the config's.
+// is not an object, an unknown key (a typo must not silently mean the default), a bad value, or a
+// model or form beside a prior. The acceptance limits are read by acceptance.hpp, against the
+// config's.
 FitRequest parse_fit_request(const nlohmann::json& body);
 
 }  // namespace magcal::report
