@@ -33,13 +33,14 @@ struct RefusalRow {
   const char* spelling;
   bool depends_on_samples;
 };
-constexpr std::array<RefusalRow, 6> kRefusalSpellings{{
+constexpr std::array<RefusalRow, 7> kRefusalSpellings{{
     {RefusalCode::too_few_samples, "TOO_FEW_SAMPLES", true},
     {RefusalCode::non_finite_input, "NON_FINITE_INPUT", true},
     {RefusalCode::degenerate_geometry, "DEGENERATE_GEOMETRY", true},
     {RefusalCode::not_an_ellipsoid, "NOT_AN_ELLIPSOID", true},
     {RefusalCode::numerical_failure, "NUMERICAL_FAILURE", true},
     {RefusalCode::invalid_option, "INVALID_OPTION", false},
+    {RefusalCode::outliers_dominate, "OUTLIERS_DOMINATE", true},
 }};
 
 // Each table lists its enum in declaration order, so the enum's value is the row.

@@ -1048,6 +1048,55 @@ std::string flat_axes_note(const Eigen::Matrix3d& covariance, double widest) {
                        "tells)");
 }
 
+// DEGENERATE_GEOMETRY when the samples whose scatter is `covariance` lie on a line or in a
+// plane; `all` names them ("all samples", or those the robust start kept).
+std::optional<FitRefusal> flat_refusal(const Eigen::Matrix3d& covariance, const std::string& all) {
+  const Eigen::Vector3d spread = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(covariance)
+                                     .eigenvalues()
+                                     .cwiseMax(0.0)
+                                     .cwiseSqrt();
+  if (spread(1) < kDegenerateSpreadRatio * spread(2)) {
+    return FitRefusal{RefusalCode::degenerate_geometry,
+                      all + " lie on a line" + flat_axes_note(covariance, spread(2)) +
+                          ": turn the sensor through many orientations"};
+  }
+  if (spread(0) < kDegenerateSpreadRatio * spread(2)) {
+    return FitRefusal{RefusalCode::degenerate_geometry,
+                      all + " lie in a plane" + flat_axes_note(covariance, spread(2)) +
+                          ": turn the sensor about more than one axis"};
+  }
+  return std::nullopt;
+}
+
+// Without outlier rejection, samples that look flat only because a few far from the rest
+// dominate their spread (a 1e10 line makes a whole capture "a line"): OUTLIERS_DOMINATE when
+// the samples the robust start would keep pass the flatness checks, naming the first one set
+// aside, else nullopt (the flat refusal is true).
+std::optional<FitRefusal> dominated_by_far_samples(const SamplePasses& samples) {
+  Subsample subsample(samples.size());
+  const auto [kept, s] = start_of(samples, sum_of(samples, &subsample), &subsample);
+  if (!kept.trimmed || !in_range(s)) return std::nullopt;
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  starting_moments(samples, kept, s, &covariance);
+  if (!covariance.allFinite() || flat_refusal(covariance, "")) return std::nullopt;
+  std::optional<std::size_t> first;
+  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+    if (!first && !kept.kept.contains(i, m)) first = i;
+  });
+  const std::size_t far = samples.size() - kept.count;
+  const std::string which =
+      far == 1 ? "one sample far from the rest (sample " + std::to_string(*first + 1) + ")"
+               : std::to_string(far) + " samples far from the rest (the first is sample " +
+                     std::to_string(*first + 1) + ")";
+  return FitRefusal{RefusalCode::outliers_dominate,
+                    which + (far == 1 ? " dominates" : " dominate") +
+                        " their spread: all samples seem to lie on a line or in a plane, the "
+                        "other " +
+                        std::to_string(kept.count) +
+                        " do not; drop --no-outlier-rejection or remove " +
+                        (far == 1 ? "it" : "them")};
+}
+
 // check_input, also handing out the scaling and the starting moments it computed along the
 // way (its passes over the samples are the fit's first ones) when `start` is not null. With
 // `trim` the checks after the NaN/Inf one see the samples the fit starts from (kBulkRadii).
@@ -1078,21 +1127,11 @@ std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model 
       kept.trimmed
           ? "all samples but " + std::to_string(samples.size() - kept.count) + " far from the rest"
           : "all samples";
-  const Eigen::Vector3d spread = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(covariance)
-                                     .eigenvalues()
-                                     .cwiseMax(0.0)
-                                     .cwiseSqrt();
-  if (spread(1) < kDegenerateSpreadRatio * spread(2)) {
-    return FitRefusal{RefusalCode::degenerate_geometry,
-                      all + " lie on a line" + flat_axes_note(covariance, spread(2)) +
-                          ": turn the sensor through many orientations"};
+  auto flat = flat_refusal(covariance, all);
+  if (flat && !trim) {
+    if (auto dominated = dominated_by_far_samples(samples)) return dominated;
   }
-  if (spread(0) < kDegenerateSpreadRatio * spread(2)) {
-    return FitRefusal{RefusalCode::degenerate_geometry,
-                      all + " lie in a plane" + flat_axes_note(covariance, spread(2)) +
-                          ": turn the sensor about more than one axis"};
-  }
-  return std::nullopt;
+  return flat;
 }
 
 }  // namespace

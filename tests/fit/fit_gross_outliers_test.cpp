@@ -134,16 +134,47 @@ TEST(GrossOutliers, ALineOrAPlaneWithAGrossSampleIsStillRefused) {
 }
 
 // Without outlier rejection every sample is fitted, the gross one too: the start sets none
-// aside, and the check sees what the fit would.
-TEST(GrossOutliers, WithoutOutlierRejectionNoSampleIsSetAside) {
+// aside, and the check sees what the fit would. The refusal says the far sample is why, not
+// that the capture lies on a line, which 347 of its 348 samples do not.
+TEST(GrossOutliers, WithoutOutlierRejectionAGrossSampleIsNamedAsWhatMakesTheRestLookFlat) {
   auto samples = testing::bazhin_capture();
   samples.emplace_back(1e10, 1e10, 1e10);
   FitOptions options;
   options.reject_outliers = false;
   const FitOutcome outcome = fit_calibration(samples, options);
   ASSERT_FALSE(outcome.ok());
-  EXPECT_NE(outcome.refusal->message.find("all samples lie on a line"), std::string::npos)
+  EXPECT_EQ(outcome.refusal->code, RefusalCode::outliers_dominate);
+  const std::string said = "one sample far from the rest (sample " +
+                           std::to_string(samples.size()) + ") dominates their spread";
+  EXPECT_NE(outcome.refusal->message.find(said), std::string::npos) << outcome.refusal->message;
+  EXPECT_NE(outcome.refusal->message.find("the other " + std::to_string(samples.size() - 1) +
+                                          " do not; drop --no-outlier-rejection or remove it"),
+            std::string::npos)
       << outcome.refusal->message;
+  EXPECT_EQ(outcome.refusal->message.find("all samples lie on a line"), std::string::npos)
+      << outcome.refusal->message;
+
+  // Three far samples in the middle: counted, the first named.
+  auto three = testing::bazhin_capture();
+  for (int k = 0; k < 3; ++k)
+    three.insert(three.begin() + 100 + k, Eigen::Vector3d(1e10, -1e10 * k, 1e10));
+  const FitOutcome dominated = fit_calibration(three, options);
+  ASSERT_FALSE(dominated.ok());
+  EXPECT_EQ(dominated.refusal->code, RefusalCode::outliers_dominate);
+  EXPECT_NE(
+      dominated.refusal->message.find("3 samples far from the rest (the first is sample 101)"),
+      std::string::npos)
+      << dominated.refusal->message;
+
+  // Samples on a line are on a line with or without a far one: still DEGENERATE_GEOMETRY.
+  std::vector<Eigen::Vector3d> line;
+  for (int i = 0; i < 200; ++i) line.emplace_back(i, 2.0 * i, -0.5 * i);
+  line.emplace_back(1e10, -1e10, 1e10);
+  const FitOutcome on_line = fit_calibration(line, options);
+  ASSERT_FALSE(on_line.ok());
+  EXPECT_EQ(on_line.refusal->code, RefusalCode::degenerate_geometry);
+  EXPECT_NE(on_line.refusal->message.find("all samples lie on a line"), std::string::npos)
+      << on_line.refusal->message;
 }
 
 }  // namespace

@@ -64,7 +64,7 @@ std::set<std::string> report_spellings(const char* fallback) {
 
 TEST(CodesDoc, FitReadmeListsEveryRefusalCodeOfTheFitsTable) {
   const auto table = spellings<magcal::fit::RefusalCode>("UNKNOWN");
-  EXPECT_EQ(table.size(), 6u);
+  EXPECT_EQ(table.size(), 7u);
   EXPECT_EQ(codes_between(read_doc(MAGCAL_FIT_README), "Refusal codes (`refusal.code`", "\n2. "),
             table);
 }

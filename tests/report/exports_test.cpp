@@ -395,9 +395,10 @@ TEST(Refusals, OnlyTheSetupsRefusalsIgnoreTheSamples) {
   for (const char* setup : {"INVALID_OPTION", "BAD_PRIOR", "PRIOR_UNITS", "UNITS_MISMATCH",
                             "BAD_CALIBRATION", "UNITS_NOT_PHYSICAL"})
     EXPECT_FALSE(refusal_depends_on_samples(setup)) << setup;
-  for (const char* samples : {"TOO_FEW_SAMPLES", "NON_FINITE_INPUT", "DEGENERATE_GEOMETRY",
-                              "NOT_AN_ELLIPSOID", "NUMERICAL_FAILURE", "SAMPLES_OUT_OF_RANGE",
-                              "ARDUPILOT_LIMITS", "PX4_LIMITS", "NOT_A_FLOAT", "SOMETHING_NEW"})
+  for (const char* samples :
+       {"TOO_FEW_SAMPLES", "NON_FINITE_INPUT", "DEGENERATE_GEOMETRY", "NOT_AN_ELLIPSOID",
+        "NUMERICAL_FAILURE", "OUTLIERS_DOMINATE", "SAMPLES_OUT_OF_RANGE", "ARDUPILOT_LIMITS",
+        "PX4_LIMITS", "NOT_A_FLOAT", "SOMETHING_NEW"})
     EXPECT_TRUE(refusal_depends_on_samples(samples)) << samples;
   EXPECT_EQ(setup_refusal_names(),
             "INVALID_OPTION, BAD_PRIOR, PRIOR_UNITS, UNITS_MISMATCH, BAD_CALIBRATION, "

@@ -1064,6 +1064,28 @@ TEST_F(FitCommand, NanLineIsNamed) {
       << r.err;
 }
 
+// A 1e10 line after the capture: with outlier rejection set aside, without it the refusal says
+// that one far sample makes the rest look flat (347 of 348 cover the sphere), not that they lie
+// on a line; the same with the file read again per pass.
+TEST_F(FitCommand, WithoutOutlierRejectionAFarSampleIsNamedAsTheReasonNotALine) {
+  const fs::path path = write_file("huge.txt", slurp(kBazhin) + "1e10 1e10 1e10\n");
+  EXPECT_EQ(run({path.string()}).exit_status, 0);
+  for (const bool low_memory : {false, true}) {
+    SCOPED_TRACE(low_memory);
+    std::vector<std::string> args = {"--no-outlier-rejection", path.string()};
+    if (low_memory) args.insert(args.begin(), "--low-memory");
+    const RunResult r = run(args);
+    EXPECT_EQ(r.exit_status, 1) << r.err;
+    EXPECT_EQ(json::parse(r.out)["error"]["code"], "OUTLIERS_DOMINATE") << r.out;
+    EXPECT_NE(r.err.find("cannot calibrate (OUTLIERS_DOMINATE): one sample far from the rest "
+                         "(sample 348) dominates their spread"),
+              std::string::npos)
+        << r.err;
+    EXPECT_NE(r.err.find("drop --no-outlier-rejection or remove it"), std::string::npos) << r.err;
+    EXPECT_EQ(r.err.find("all samples lie on a line"), std::string::npos) << r.err;
+  }
+}
+
 TEST_F(FitCommand, SkipBadSkipsAndCounts) {
   const fs::path path = write_file("bad.txt", bazhin_with("-163 abc 1\nnan 1 2\n1 2\n"));
   const RunResult r = run({"--skip-bad", path.string()});

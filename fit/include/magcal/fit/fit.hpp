@@ -127,6 +127,8 @@ enum class RefusalCode {
   not_an_ellipsoid,     // NOT_AN_ELLIPSOID
   numerical_failure,    // NUMERICAL_FAILURE
   invalid_option,       // INVALID_OPTION
+  outliers_dominate,    // OUTLIERS_DOMINATE: without outlier rejection, a few far samples make
+                        // the rest look flat
 };
 
 struct FitRefusal {
@@ -142,7 +144,8 @@ struct FitOutcome {
 
 // Fits a calibration to raw samples (input units). Never throws for bad data: a refusal says why.
 // Never returns NaN or Inf in a result. Refusal codes: TOO_FEW_SAMPLES, NON_FINITE_INPUT,
-// DEGENERATE_GEOMETRY, NOT_AN_ELLIPSOID, NUMERICAL_FAILURE. Samples needed: min_samples(model).
+// DEGENERATE_GEOMETRY, NOT_AN_ELLIPSOID, NUMERICAL_FAILURE, OUTLIERS_DOMINATE. Samples needed:
+// min_samples(model).
 FitOutcome fit_calibration(const std::vector<Eigen::Vector3d>& samples, const FitOptions& options);
 // The same over samples read again for each pass (sample_passes.hpp): the same result to the
 // bit, except that result.inlier is empty when samples.in_memory() is null (it would be a bit
