@@ -1,6 +1,6 @@
 // A sample file as the fit's source of passes (`magcal fit --low-memory`): read again for every
 // pass instead of held, so memory stays flat however long the file. The price is the reading:
-// the fit takes 15 to 30 passes.
+// one read per pass of the fit (how many, measured: fit/README.md, "Memory").
 #pragma once
 
 #include <cstddef>

@@ -173,8 +173,8 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
          [](O& o, V) { o.fit.reject_outliers = false; }},
         {{"low-memory", "", "",
           "memory stays flat however long FILE is: the file is read again for each of the fit's "
-          "passes instead of held (15 to 30 passes: 1e6 lines take ~1 s, not 0.2 s); the result "
-          "is the same. Not with - or --prior"},
+          "passes instead of held (how many times, measured: fit/README.md, \"Memory\"; 1e6 "
+          "lines take ~1 s, not 0.2 s); the result is the same. Not with - or --prior"},
          [](O& o, V) { o.low_memory = true; }},
         {{"accept", "FILE|k=v,...", "",
           "acceptance limits (a file of key = value lines, or e.g. "
