@@ -25,6 +25,7 @@
 #include "magcal/fit/fit.hpp"
 #include "magcal/input/sample_file.hpp"
 #include "magcal/protocol/decoder.hpp"
+#include "magcal/report/fit_request.hpp"
 #include "magcal/report/report.hpp"
 #include "magcal/report/verification.hpp"
 #include "sample_chip.hpp"
@@ -79,6 +80,7 @@ struct FitCommandOptions {
   std::string prior;                   // path of an earlier result JSON, empty for none
   std::optional<protocol::Chip> chip;  // --chip: as the file's "# chip: C (configured)" line
   bool low_memory = false;  // read the file again for each pass of the fit instead of holding it
+  std::vector<std::string> shape_options;  // --model and --form as given: a prior decides both
   bool help = false;
 };
 
@@ -117,19 +119,21 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
            const auto model = fit::parse_model(v);
            if (!model) throw std::invalid_argument("is not one of " + fit::model_names());
            o.fit.model = *model;
+           o.shape_options.push_back("--model");
          }},
         {{"form", "F", "symmetric: K adds no rotation", "symmetric or upper (upper-triangular K)"},
          [](O& o, V v) {
            const auto form = fit::parse_form(v);
            if (!form) throw std::invalid_argument("is not one of " + fit::form_names());
            o.fit.form = *form;
+           o.shape_options.push_back("--form");
          }},
         {{"field", "F", "1", "scale K so the calibrated field has magnitude F (0.001 to 1000000)"},
          [](O& o, V v) {
            o.fit.field = parse_positive_number(v);
            // As magcald's /fit: K scales with 1/field, and outside this a C float cannot hold it.
-           if (*o.fit.field < 1e-3 || *o.fit.field > 1e6)
-             throw std::invalid_argument("is not from 0.001 to 1000000");
+           if (!report::valid_target_field(*o.fit.field))
+             throw std::invalid_argument("is not " + report::target_field_rule());
          }},
         {{"columns", "a,b,c", "the first three numeric columns",
           "the three columns holding x,y,z: 1-based indices or header names, e.g. 4,5,6 or "
@@ -155,9 +159,10 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
            o.format = *format;
          }},
         {{"prior", "R.json", "",
-          "keep K from an earlier full calibration (its result JSON) and fit only b and the field "
-          "scale: a quick re-check from a small rotation; a prior the samples no longer fit is "
-          "reported (PRIOR_MISMATCH, poor)"},
+          "keep K from an earlier full or diagonal calibration (its result JSON) and fit only b "
+          "and the field scale: a quick re-check from a small rotation; the result has the "
+          "prior's model and form (not with --model or --form); a prior the samples no longer "
+          "fit is reported (PRIOR_MISMATCH, poor)"},
          [](O& o, V v) {
            if (v.empty()) throw std::invalid_argument("is not a file name");
            o.prior = v;
@@ -168,8 +173,8 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
          [](O& o, V) { o.fit.reject_outliers = false; }},
         {{"low-memory", "", "",
           "memory stays flat however long FILE is: the file is read again for each of the fit's "
-          "passes instead of held (15 to 30 passes: 1e6 lines take ~1 s, not 0.2 s); the result "
-          "is the same. Not with - or --prior"},
+          "passes instead of held (how many times, measured: fit/README.md, \"Memory\"; 1e6 "
+          "lines take ~1 s, not 0.2 s); the result is the same. Not with - or --prior"},
          [](O& o, V) { o.low_memory = true; }},
         {{"accept", "FILE|k=v,...", "",
           "acceptance limits (a file of key = value lines, or e.g. "
@@ -210,6 +215,9 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
         "--low-memory reads FILE again for each pass of the fit, and stdin cannot be read again");
   if (options.low_memory && !options.prior.empty())
     throw cli::UsageError("--low-memory cannot be used with --prior (its fit holds the samples)");
+  if (!options.prior.empty() && !options.shape_options.empty())
+    throw cli::UsageError(options.shape_options.front() +
+                          " does not apply with --prior: " + report::prior_keeps_shape_reason());
   // Refused, not dropped, as magcald's /result refuses ?driver= without an autopilot format: an
   // option the output does not use would read as if it had been taken.
   if (const std::string why = unused_export_options(options.format, options.export_options);
