@@ -10,7 +10,9 @@
 #include <csignal>
 #include <filesystem>
 #include <map>
+#include <memory>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -949,6 +951,53 @@ void expect_session_in_counts(DaemonProcess& daemon, const std::string& id) {
   expect_fit_in(daemon, "counts", 400, 600);
 }
 
+// A tty reached through a link, as the udev rule's /dev/magcal-bridge: swap() unplugs it and
+// plugs another in at the same path, as a device swapped on the rig.
+class LinkedTty {
+ public:
+  explicit LinkedTty(std::string_view prefix) : dir_(prefix), link_(dir_.path() / "bridge") {
+    plug();
+  }
+
+  PtyPair& pty() { return *pty_; }
+
+  // magcald on the link, --format auto, reopening it within 0.2 s of a swap.
+  DaemonConfig daemon_config() const {
+    DaemonConfig config;
+    config.args = {"--device", link_.string(), "--reconnect-max", "0.2"};
+    return config;
+  }
+
+  // The swap, as udev does it: the link goes with the tty, and comes back with the new one.
+  // Returns once `daemon` has seen the old one go and opened the new one.
+  void swap(const DaemonProcess& daemon) {
+    std::filesystem::remove(link_);
+    pty_->close_master();
+    ASSERT_TRUE(wait_until([&] { return !connected(daemon); }, 5s)) << daemon.log_text();
+    plug();
+    ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 5s)) << daemon.log_text();
+  }
+
+ private:
+  void plug() {
+    pty_ = std::make_unique<PtyPair>();
+    std::filesystem::create_symlink(pty_->slave_path(), link_);
+  }
+
+  TempDir dir_;
+  std::filesystem::path link_;
+  std::unique_ptr<PtyPair> pty_;
+};
+
+// A QMC5883L bridge's simulator at its first range, sending as fast as it is asked.
+magcal::sim::SimOptions qmc5883l_bridge() {
+  magcal::sim::SimOptions qmc;
+  qmc.chip = magcal::protocol::Chip::qmc5883l;
+  qmc.gain_code = 0;
+  qmc.rate_hz = 0;
+  return qmc;
+}
+
 }  // namespace
 
 // Under --format auto the unit is known at the first line: a session started before it (then
@@ -999,41 +1048,26 @@ TEST(DaemonUnits, ASessionStartedBeforeTheFirstLineTakesTheUnitOfItsSamples) {
 // the swap stops rather than mix uT and counts, and the next session names the configured chip
 // and the counts of its samples.
 TEST(DaemonUnits, ADeviceSwappedAtTheSamePathIsNotTakenForTheOldOne) {
-  TempDir dir("magcal-units-swap");
-  const auto link = dir.path() / "bridge";
-  auto pty = std::make_unique<PtyPair>();
-  std::filesystem::create_symlink(pty->slave_path(), link);
-  DaemonConfig config;
-  config.args = {"--device", link.string(), "--reconnect-max", "0.2"};  // --format auto
-  DaemonProcess daemon(config);
+  LinkedTty tty("magcal-units-swap");
+  DaemonProcess daemon(tty.daemon_config());
   start_healthy(daemon);
   ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 10s)) << daemon.log_text();
-  magcal::sim::SimOptions qmc;
-  qmc.chip = magcal::protocol::Chip::qmc5883l;
-  qmc.gain_code = 0;
-  qmc.rate_hz = 0;
-  Bridge bridge(qmc);
-  bridge.send(*pty, 10);
+  Bridge bridge(qmc5883l_bridge());
+  bridge.send(tty.pty(), 10);
   ASSERT_TRUE(wait_until([&] { return daemon.status()["device"]["chip"] == "qmc5883l"; }, 10s));
   const auto first = daemon.post("/start");
   ASSERT_EQ(first.status, 201) << first.body;
   EXPECT_EQ(first.json()["chip"], "qmc5883l");
   EXPECT_EQ(first.json()["units"], "uT");
-  bridge.send(*pty, 100);
+  bridge.send(tty.pty(), 100);
   ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 100; }, 10s));
 
-  // The swap, as udev does it: the link goes with the tty, and comes back with the new one.
-  std::filesystem::remove(link);
-  pty->close_master();
-  ASSERT_TRUE(wait_until([&] { return !connected(daemon); }, 5s));
-  pty = std::make_unique<PtyPair>();
-  std::filesystem::create_symlink(pty->slave_path(), link);
-  ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 5s)) << daemon.log_text();
+  ASSERT_NO_FATAL_FAILURE(tty.swap(daemon));
   json device = daemon.status()["device"];
   EXPECT_EQ(device["format"], "auto") << device.dump();    // detected anew
   EXPECT_EQ(device["chip"], "hmc5883l") << device.dump();  // --chip's: nothing names one yet
 
-  pty->write(count_lines(20));
+  tty.pty().write(count_lines(20));
   ASSERT_TRUE(wait_until([&] { return daemon.status()["session"]["state"] == "stopped"; }, 10s));
   json session = daemon.status()["session"];
   EXPECT_EQ(session["stop_reason"], "units_changed") << session.dump();
@@ -1046,7 +1080,7 @@ TEST(DaemonUnits, ADeviceSwappedAtTheSamePathIsNotTakenForTheOldOne) {
   ASSERT_EQ(second.status, 201) << second.body;
   EXPECT_EQ(second.json()["chip"], "hmc5883l");
   EXPECT_EQ(second.json()["chip_source"], "default");
-  pty->write(count_lines(50));
+  tty.pty().write(count_lines(50));
   ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 50; }, 10s));
   session = daemon.status()["session"];
   EXPECT_EQ(session["units"], "counts") << session.dump();
@@ -1059,13 +1093,9 @@ TEST(DaemonUnits, ADeviceSwappedAtTheSamePathIsNotTakenForTheOldOne) {
 // unit: the session collecting across the swap stops with its HMC samples only (a fit and the
 // exports take one chip's axes), says why, and the next session is the QMC's.
 TEST(DaemonUnits, AnotherChipPluggedInMidSessionStopsItWithItsOwnSamplesOnly) {
-  TempDir dir("magcal-chip-swap");
+  LinkedTty tty("magcal-chip-swap");
   const TempDir state("magcal-chip-swap-state");
-  const auto link = dir.path() / "bridge";
-  auto pty = std::make_unique<PtyPair>();
-  std::filesystem::create_symlink(pty->slave_path(), link);
-  DaemonConfig config;
-  config.args = {"--device", link.string(), "--reconnect-max", "0.2"};  // --format auto
+  DaemonConfig config = tty.daemon_config();
   config.state_dir = state.path();
   DaemonProcess daemon(config);
   start_healthy(daemon);
@@ -1074,33 +1104,25 @@ TEST(DaemonUnits, AnotherChipPluggedInMidSessionStopsItWithItsOwnSamplesOnly) {
   hmc.seed = 5;
   hmc.rate_hz = 0;
   Bridge bridge(hmc);
-  bridge.send(*pty, 10);
+  bridge.send(tty.pty(), 10);
   ASSERT_TRUE(wait_until([&] { return daemon.status()["device"]["format"] == "binary"; }, 10s));
   const auto first = daemon.post("/start");
   ASSERT_EQ(first.status, 201) << first.body;
   const std::string id = first.json()["id"];
   EXPECT_EQ(first.json()["chip"], "hmc5883l");
   EXPECT_EQ(first.json()["chip_source"], "device");
-  bridge.send(*pty, 600);
+  bridge.send(tty.pty(), 600);
   ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 600; }, 20s));
   const auto hmc_samples = daemon.get("/samples");
   ASSERT_EQ(hmc_samples.status, 200);
   ASSERT_EQ(hmc_samples.body.rfind("# chip: hmc5883l\nx_uT,y_uT,z_uT\n", 0), 0u)
       << hmc_samples.body.substr(0, 40);
 
-  std::filesystem::remove(link);
-  pty->close_master();
-  ASSERT_TRUE(wait_until([&] { return !connected(daemon); }, 5s));
-  pty = std::make_unique<PtyPair>();
-  std::filesystem::create_symlink(pty->slave_path(), link);
-  ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 5s)) << daemon.log_text();
-  magcal::sim::SimOptions qmc;
-  qmc.chip = magcal::protocol::Chip::qmc5883l;
-  qmc.gain_code = 0;
+  ASSERT_NO_FATAL_FAILURE(tty.swap(daemon));
+  magcal::sim::SimOptions qmc = qmc5883l_bridge();
   qmc.seed = 6;
-  qmc.rate_hz = 0;
   Bridge other(qmc);
-  other.send(*pty, 100);
+  other.send(tty.pty(), 100);
   ASSERT_TRUE(wait_until([&] { return daemon.status()["session"]["state"] == "stopped"; }, 10s))
       << daemon.log_text();
   const json status = daemon.status();
@@ -1125,7 +1147,7 @@ TEST(DaemonUnits, AnotherChipPluggedInMidSessionStopsItWithItsOwnSamplesOnly) {
   ASSERT_EQ(second.status, 201) << second.body;
   EXPECT_EQ(second.json()["chip"], "qmc5883l");
   EXPECT_EQ(second.json()["chip_source"], "device");
-  other.send(*pty, 50);
+  other.send(tty.pty(), 50);
   ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 50; }, 10s));
   const json session = daemon.status()["session"];
   EXPECT_EQ(session["chip"], "qmc5883l") << session.dump();
