@@ -13,6 +13,7 @@
 
 #include "daemon_harness.hpp"
 #include "daemon_on.hpp"
+#include "help_text.hpp"
 #include "magcal/sim/simulator.hpp"
 #include "process_run.hpp"
 #include "sim_bridge.hpp"
@@ -353,10 +354,7 @@ TEST(Daemon, AListenerBeyondLoopbackWithoutATokenIsRefusedNamingEveryWayToGiveOn
   TempDir scratch("magcald-help");
   const RunResult help = run({magcald_path().string(), "--help"}, scratch.path(), 10s);
   EXPECT_EQ(help.exit_code, 0) << help.err;
-  EXPECT_NE(help.out.find("beyond loopback give a token with --token-file FILE or"),
-            std::string::npos)
-      << help.out;
-  EXPECT_NE(help.out.find("--token-credential NAME (a systemd credential"), std::string::npos)
+  EXPECT_NE(words_of(help.out).find("beyond loopback give a token with " + ways), std::string::npos)
       << help.out;
 }
 

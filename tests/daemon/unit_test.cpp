@@ -7,6 +7,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 #include "daemon_harness.hpp"
+#include "help_text.hpp"
 #include "markdown.hpp"
 #include "old_session_files.hpp"
 #include "temp_dir.hpp"
@@ -45,6 +46,7 @@
 
 namespace fs = std::filesystem;
 using magcal::testing::TempDir;
+using magcal::testing::words_of;
 using magcal::testing::write_text;
 using namespace magcal::daemon;
 
@@ -252,9 +254,7 @@ TEST(Options, TheReadmesKeysDefaultsAndOnReloadColumnAreTheOptionTables) {
 // --help lists the names tables' spellings (chips, formats, units), not a copy typed beside
 // them, and each listed name is taken.
 TEST(Options, HelpListsTheNamesTablesAndEachNameParses) {
-  std::string help;
-  for (const char c : usage_text())  // unwrapped: help wraps long lines under its column
-    if (c != '\n' && (c != ' ' || help.empty() || help.back() != ' ')) help += c;
+  const std::string help = words_of(usage_text());
   for (const std::string& names :
        {magcal::protocol::chip_names(), magcal::protocol::format_names(), magcal::unit_names()})
     EXPECT_NE(help.find("one of " + names), std::string::npos) << names << " in " << help;

@@ -24,6 +24,7 @@
 #include <httplib.h>
 
 #include "daemon_harness.hpp"
+#include "help_text.hpp"
 #include "process_run.hpp"
 #include "rig_limits.hpp"
 #include "sim_bridge.hpp"
@@ -450,10 +451,7 @@ TEST_F(Rig, AKilledRunsSessionStopsByItselfAtTheRunsTimeoutAndItsMargin) {
   EXPECT_EQ(finish(pid, dir_.path()).exit_code, 128 + SIGKILL);
   const json started = daemon->status()["session"];
   EXPECT_EQ(started["duration_s"], 8) << started.dump();
-  // --help's columns wrap the sentence anywhere: read as words.
-  std::istringstream words(run({MAGCAL_PATH, "run", "--help"}, dir_.path()).out);
-  std::string help;
-  for (std::string word; words >> word;) help += word + " ";
+  const std::string help = words_of(run({MAGCAL_PATH, "run", "--help"}, dir_.path()).out);
   EXPECT_NE(help.find("duration_s is S + 5,"), std::string::npos) << help;
   ASSERT_TRUE(wait_until([&] { return daemon->status().value("state", "") == "stopped"; }, 60s))
       << daemon->status()["session"].dump();
@@ -1241,11 +1239,11 @@ TEST_F(Rig, UntilPassEndsAtOnceOnAnExportRefusalNoRotationCanChange) {
 // reason; a prior that does not exist is the daemon's 404, an error, exit 2. A refusal of the
 // samples (too few of them: the timeout stops a slow bridge's rotation at a few) is turned again.
 TEST_F(Rig, UntilPassEndsAtOnceOnAFitRefusalOfTheSetupAndRetriesOneOfTheSamples) {
-  const auto help = run({MAGCAL_PATH, "run", "--help"}, dir_.path());
-  EXPECT_NE(help.out.find("ends the run at once, exit 1:\nINVALID_OPTION, BAD_PRIOR, PRIOR_UNITS, "
-                          "UNITS_MISMATCH, BAD_CALIBRATION, UNITS_NOT_PHYSICAL.\n"),
+  const std::string help = words_of(run({MAGCAL_PATH, "run", "--help"}, dir_.path()).out);
+  EXPECT_NE(help.find("ends the run at once, exit 1: INVALID_OPTION, BAD_PRIOR, PRIOR_UNITS, "
+                      "UNITS_MISMATCH, BAD_CALIBRATION, UNITS_NOT_PHYSICAL."),
             std::string::npos)
-      << help.out;
+      << help;
   auto daemon = rig_daemon("sim:rate=500,seed=60", config());
   ASSERT_EQ(
       run(rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "60", "--quiet"}), dir_.path())
@@ -1358,7 +1356,8 @@ TEST_F(Rig, MagcalRunReadsTheTokenFileAsMagcaldDoes) {
 TEST_F(Rig, MagcalRunExportsInTheDaemonsChipsFrameAsItsHelpSays) {
   const auto help = run({MAGCAL_PATH, "run", "--help"}, dir_.path());
   ASSERT_EQ(help.exit_code, 0);
-  EXPECT_NE(help.out.find("(default: the daemon's chip, else hmc5883l)"), std::string::npos)
+  EXPECT_NE(words_of(help.out).find("(default: the daemon's chip, else hmc5883l)"),
+            std::string::npos)
       << help.out;
   DaemonConfig c;
   c.args = {"--device", "sim:rate=500,seed=45", "--chip", "qmc5883l",
