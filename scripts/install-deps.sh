@@ -10,7 +10,7 @@ packages=(
   socat curl procps python3 jq
   gcc-avr avr-libc binutils-avr arduino-core-avr libsimavr-dev libelf-dev
   zlib1g-dev
-  debootstrap debhelper help2man ccache
+  debootstrap debhelper help2man man-db ccache
 )
 # bench/: the whole-process comparisons (hyperfine, the numpy reference script).
 if [[ "${MAGCAL_WITH_BENCH:-0}" == 1 ]]; then

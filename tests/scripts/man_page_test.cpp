@@ -81,8 +81,10 @@ std::string rendered_page(const std::string& program, const std::string& summary
 class ManPage : public ::testing::Test {
  protected:
   void SetUp() override {
+    // A failure, not a skip: scripts/install-deps.sh installs both, and a page nobody checked
+    // would pass for one that was.
     if (!have("/usr/bin/help2man") || !have("/usr/bin/man"))
-      GTEST_SKIP() << "help2man and man make the pages (Build-Depends: help2man)";
+      GTEST_FAIL() << "help2man and man make the pages: run scripts/install-deps.sh";
   }
 };
 
