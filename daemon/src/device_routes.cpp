@@ -62,8 +62,8 @@ json supported_json(protocol::Chip chip) {
 }  // namespace
 
 DeviceRoutes::DeviceRoutes(DeviceReader& device, SessionStore& store,
-                           std::filesystem::path state_dir)
-    : device_(device), store_(store), state_dir_(std::move(state_dir)) {
+                           std::filesystem::path state_dir, WallClock now)
+    : device_(device), store_(store), state_dir_(std::move(state_dir)), now_(std::move(now)) {
   {
     // At start, so a damaged file is set aside and logged now, not at some later request.
     std::lock_guard lock(mutex_);
@@ -208,7 +208,7 @@ bool DeviceRoutes::settle_loaded_pending_locked(std::size_t loaded) {
 
 bool DeviceRoutes::expire_pending_locked() {
   const std::optional<UnitEpoch> now_epoch = device_.unit_epoch();
-  const auto now = std::chrono::system_clock::now();
+  const auto now = now_();
   bool changed = false;
   for (json& test : pending_.list) {
     if (marked(test)) continue;
@@ -481,7 +481,7 @@ Reply DeviceRoutes::self_test() {
                                   ? status["session"].value("id", std::string())
                                   : std::string();
   json out = {{"chip", "hmc5883l"},
-              {"at", utc_iso8601(std::chrono::system_clock::now())},
+              {"at", utc_iso8601(now_())},
               {"session_id", session.empty() ? json(nullptr) : json(session)},
               {"bridge", device_identity_json(identify_device(device_.status().path, "/", "/"))},
               {"gain_code", reading->gain_code},

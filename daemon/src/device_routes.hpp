@@ -42,9 +42,15 @@ class DeviceRoutes {
   // rewritten and fsynced per test.
   static constexpr std::size_t kMaxPendingSelfTests = 10;
 
+  // The UTC time now: a self-test's `at` and the time its age is judged by. A test moves it to
+  // judge kPendingSelfTestMaxAge without waiting ten minutes.
+  using WallClock = std::function<std::chrono::system_clock::time_point()>;
+
   // Reads the pending self-tests and the latest session's self-tests from `state_dir` (after
   // store.load()).
-  DeviceRoutes(DeviceReader& device, SessionStore& store, std::filesystem::path state_dir);
+  DeviceRoutes(
+      DeviceReader& device, SessionStore& store, std::filesystem::path state_dir,
+      WallClock now = [] { return std::chrono::system_clock::now(); });
   ~DeviceRoutes();
   DeviceRoutes(const DeviceRoutes&) = delete;
   DeviceRoutes& operator=(const DeviceRoutes&) = delete;
@@ -107,6 +113,7 @@ class DeviceRoutes {
   DeviceReader& device_;
   SessionStore& store_;
   const StateDir state_dir_;
+  const WallClock now_;
   std::function<double()> simulator_rate_hz_;    // empty unless the device is the simulator
   mutable std::mutex mutex_;                     // guards self_tests_ and pending_
   std::map<std::string, SelfTests> self_tests_;  // session id -> its results, as in its file
