@@ -25,10 +25,12 @@
 #include <thread>
 
 #include <boost/asio/io_context.hpp>
+#include <boost/asio/post.hpp>
 
 #include "api_errors.hpp"
 #include "daemon_service.hpp"
 #include "device_reader.hpp"
+#include "device_routes.hpp"
 #include "live_fit.hpp"
 #include "log.hpp"
 #include "magcal/fit/fit.hpp"
@@ -39,6 +41,7 @@
 #include "session.hpp"
 #include "session_files.hpp"
 #include "session_store.hpp"
+#include "sim_bridge.hpp"
 #include "state_dir.hpp"
 #include "storage.hpp"
 #include "utc_time.hpp"
@@ -564,6 +567,127 @@ TEST(DeviceReader, ACommandAskedWhileUnpluggedEndsAtOnceAndIsNotWrittenToTheNext
   ASSERT_EQ(written.size(), 1u);
   EXPECT_EQ(written[0].command, MAGCAL_CMD_IDENTIFY);  // the connect's, not the self-test
   device.stop();
+}
+
+namespace {
+
+// DeviceRoutes as magcald runs it: a DeviceReader on the built-in simulator's pty, on its own
+// I/O thread, sessions started through DaemonService's POST /start. Only the wall clock is the
+// test's, set by set_now(), so a self-test's age is judged without waiting for it.
+class RoutesOnSim {
+ public:
+  explicit RoutesOnSim(std::chrono::system_clock::time_point now) : now_(now) {
+    store_.load();
+    DeviceConfig config;
+    config.path = config.display_path = sim_.slave_path();
+    config.format = magcal::protocol::Format::binary;
+    device_.emplace(io_, config, store_);
+    device_->start();
+    sim_.start();
+    io_thread_ = std::thread([this] { io_.run(); });
+    routes_.emplace(*device_, store_, dir_.path(), [this] { return now_.load(); });
+    service_.emplace(store_, *device_, /*auth_required=*/false);
+    service_->set_device_routes(&*routes_);
+  }
+  ~RoutesOnSim() {
+    service_.reset();
+    routes_.reset();
+    // The reader and the simulator are the I/O thread's to stop, as on SIGTERM.
+    boost::asio::post(io_, [this] {
+      device_->stop();
+      sim_.stop();
+      io_.stop();
+    });
+    io_thread_.join();
+  }
+  RoutesOnSim(const RoutesOnSim&) = delete;
+  RoutesOnSim& operator=(const RoutesOnSim&) = delete;
+
+  void set_now(std::chrono::system_clock::time_point now) { now_ = now; }
+  bool identified() const { return device_->identity().has_value(); }
+  DeviceRoutes& routes() { return *routes_; }
+  DaemonService& service() { return *service_; }
+  fs::path session_file(const std::string& id, const char* name) const {
+    return dir_.path() / "sessions" / id / name;
+  }
+
+ private:
+  static magcal::sim::SimOptions sim_options() {
+    magcal::sim::SimOptions options;
+    options.format = magcal::protocol::Format::binary;
+    return options;
+  }
+  const TempDir dir_{"magcald-unit"};
+  SessionStore store_{dir_.path()};
+  boost::asio::io_context io_{1};
+  SimBridge sim_{io_, sim_options()};
+  std::optional<DeviceReader> device_;
+  std::atomic<std::chrono::system_clock::time_point> now_;
+  std::thread io_thread_;
+  std::optional<DeviceRoutes> routes_;
+  std::optional<DaemonService> service_;
+};
+
+}  // namespace
+
+// A session takes a pending self-test run at most kPendingSelfTestMaxAge (10 min) before its
+// start, and one whose time is more than a minute ahead of the clock (the clock set back) not
+// at all: each row moves the wall clock between the self-test and POST /start.
+TEST(DeviceRoutes, APendingSelfTestIsTakenOnlyWithinTenMinutesOfItsRun) {
+  using namespace std::chrono_literals;
+  static constexpr const char* kTooOld =
+      "run more than 10 minutes before: a session takes a self-test run at most 10 minutes "
+      "before its start; run it again";
+  struct Row {
+    const char* what;
+    std::chrono::seconds moved;  // the clock at POST /start, from the self-test's run
+    bool taken;
+  } const rows[] = {
+      {"started at once", 0s, true},
+      {"ten minutes old", 10min, true},
+      {"a second older than ten minutes", 10min + 1s, false},
+      {"an hour old", 1h, false},
+      {"its time a minute ahead of the clock", -1min, true},
+      {"its time more than a minute ahead of the clock", -1min - 1s, false},
+  };
+  // A whole second, as `at` is written: the age judged is the one the row moves by.
+  const auto ran = *parse_utc_iso8601("2026-03-02T09:00:00Z");
+  // One daemon's parts per row; an ASSERT ends its row only.
+  const auto judge = [&](const Row& row) {
+    RoutesOnSim parts(ran);
+    ASSERT_TRUE(
+        magcal::testing::wait_until([&] { return parts.identified(); }, std::chrono::seconds(20)));
+    const auto tested = parts.routes().self_test();
+    ASSERT_EQ(tested.status, 200) << tested.body.dump();
+    ASSERT_EQ(tested.body["at"], "2026-03-02T09:00:00Z");
+    ASSERT_FALSE(tested.body.contains("not_taken")) << tested.body.dump();
+
+    parts.set_now(ran + row.moved);
+    const auto started = parts.service().start_session(nlohmann::json::object());
+    ASSERT_EQ(started.status, 201) << started.body.dump();
+    const std::string id = started.body["id"];
+    const auto device = parts.routes().device();
+    ASSERT_EQ(device.status, 200) << device.body.dump();
+    if (row.taken) {
+      nlohmann::json expected = tested.body;
+      expected["session_id"] = id;
+      EXPECT_EQ(device.body["self_tests"], nlohmann::json::array({expected}));
+      EXPECT_EQ(device.body["pending_self_tests"], nlohmann::json::array());
+      const auto stored = storage::read_small_file(parts.session_file(id, "selftest.json"));
+      ASSERT_TRUE(stored);
+      EXPECT_EQ(nlohmann::json::parse(*stored)["self_tests"], nlohmann::json::array({expected}));
+    } else {
+      nlohmann::json expected = tested.body;
+      expected["not_taken"] = kTooOld;
+      EXPECT_EQ(device.body["self_tests"], nlohmann::json::array());
+      EXPECT_EQ(device.body["pending_self_tests"], nlohmann::json::array({expected}));
+      EXPECT_FALSE(fs::exists(parts.session_file(id, "selftest.json")));
+    }
+  };
+  for (const Row& row : rows) {
+    SCOPED_TRACE(row.what);
+    judge(row);
+  }
 }
 
 TEST(SessionStore, LimitsStopWithTheirReason) {
