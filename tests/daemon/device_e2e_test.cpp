@@ -21,6 +21,7 @@
 #include "magcal/protocol/command.hpp"
 #include "magcal/protocol/frame.h"
 #include "process_run.hpp"
+#include "sim_bridge.hpp"
 #include "text_files.hpp"
 
 namespace fs = std::filesystem;
@@ -513,6 +514,106 @@ TEST(DeviceApi, APendingSelfTestIsNotTakenByASessionAfterAnUnplugAndReplug) {
       read_json(daemon->state_dir() / "sessions" / id / "selftest.json")["self_tests"];
   EXPECT_EQ(stored, json::array({failed.json()}));
   stop_pty_sim(stuck, dir.path() / "stuck");
+}
+
+// A bridge played on a pty by a thread of the test, its sensor one the test can pull and plug
+// back while the bridge stays connected: the simulator's readings and answers to commands, and
+// while the sensor is out, the firmware's heartbeats in place of readings (protocol/FORMAT.md).
+class BridgeWithPluggableSensor {
+ public:
+  BridgeWithPluggableSensor() : simulator_(options()), thread_([this] { run(); }) {}
+  ~BridgeWithPluggableSensor() {
+    running_ = false;
+    thread_.join();
+  }
+  BridgeWithPluggableSensor(const BridgeWithPluggableSensor&) = delete;
+  BridgeWithPluggableSensor& operator=(const BridgeWithPluggableSensor&) = delete;
+
+  const std::string& slave_path() const { return pty_.slave_path(); }
+  void set_sensor(bool present) { sensor_present_ = present; }
+
+ private:
+  static magcal::sim::SimOptions options() {
+    magcal::sim::SimOptions o;
+    o.format = magcal::protocol::Format::binary;
+    return o;
+  }
+  // Every 10 ms: answers the commands magcald wrote, then sends a reading or a heartbeat.
+  void run() {
+    magcal::protocol::CommandParser parser;
+    std::uint16_t next_sequence = 0;  // a heartbeat carries the next reading's
+    while (running_) {
+      std::vector<std::uint8_t> out;
+      struct pollfd ready {};
+      ready.fd = pty_.master_fd();
+      ready.events = POLLIN;
+      if (::poll(&ready, 1, 10) == 1 && (ready.revents & POLLIN) != 0) {
+        std::uint8_t buffer[256];
+        const ssize_t n = ::read(pty_.master_fd(), buffer, sizeof buffer);
+        std::vector<magcal::protocol::CommandFrame> frames;
+        if (n > 0) parser.feed(buffer, static_cast<std::size_t>(n), frames);
+        for (const auto& frame : frames) simulator_.command(frame, out);
+      }
+      if (sensor_present_) {
+        next_sequence = static_cast<std::uint16_t>(simulator_.next_frame(out).sequence + 1);
+      } else {
+        const std::size_t at = out.size();
+        out.resize(at + MAGCAL_FRAME_SIZE);
+        magcal_heartbeat_encode(out.data() + at, next_sequence);
+      }
+      if (!write_while(pty_.master_fd(), out, running_)) return;
+    }
+  }
+
+  PtyPair pty_;
+  magcal::sim::BridgeSimulator simulator_;
+  std::atomic<bool> sensor_present_{true};
+  std::atomic<bool> running_{true};
+  std::thread thread_;  // last: it uses the members above
+};
+
+// What /status says of the bridge's sensor ("unknown", "present", "none").
+std::string sensor_state(const DaemonProcess& daemon) {
+  const json status = daemon.status();
+  return status.is_object() ? status["device"].value("sensor", std::string()) : std::string();
+}
+
+// A sensor pulled from a live bridge and one plugged in: the connection never ended, but the
+// unit may be another, so the session started then does not take the self-test of the one
+// before, and /device says why.
+TEST(DeviceApi, APendingSelfTestIsNotTakenByASessionAfterTheBridgeLostItsSensor) {
+  BridgeWithPluggableSensor bridge;
+  auto daemon = start_daemon({"--device", bridge.slave_path(), "--format", "binary"});
+  ASSERT_TRUE(
+      wait_until([&] { return bridge_known(*daemon) && sensor_state(*daemon) == "present"; }, 20s))
+      << daemon->log_text();
+  const auto passed = daemon->post("/selftest");
+  ASSERT_EQ(passed.status, 200) << passed.body;
+  ASSERT_FALSE(passed.json().contains("not_taken")) << passed.body;
+
+  bridge.set_sensor(false);
+  ASSERT_TRUE(wait_until([&] { return sensor_state(*daemon) == "none"; }, 20s))
+      << daemon->log_text();
+  bridge.set_sensor(true);
+  ASSERT_TRUE(wait_until([&] { return sensor_state(*daemon) == "present"; }, 20s))
+      << daemon->log_text();
+  const json device_status = daemon->status()["device"];
+  EXPECT_EQ(device_status["connected"], true);
+  EXPECT_EQ(device_status["reconnects"], 0) << "the loss must be the sensor's, not the port's";
+
+  const auto started = daemon->post("/start", "{}");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  EXPECT_FALSE(fs::exists(daemon->state_dir() / "sessions" / id / "selftest.json"));
+  const auto device = daemon->get("/device");
+  ASSERT_EQ(device.status, 200) << device.body;
+  EXPECT_EQ(device.json()["self_tests"], json::array()) << device.body;
+  json expected = passed.json();
+  expected["not_taken"] =
+      "the bridge lost its sensor after it: the unit on the bridge may be another now";
+  EXPECT_EQ(device.json()["pending_self_tests"], json::array({expected})) << device.body;
+  EXPECT_EQ(read_json(daemon->state_dir() / "pending_selftest.json")["self_tests"],
+            json::array({expected}));
 }
 
 // Only the newest kMaxPendingSelfTests (10) pending self-tests are kept: the file is rewritten
