@@ -41,7 +41,7 @@
 #include "session.hpp"
 #include "session_files.hpp"
 #include "session_store.hpp"
-#include "sim_bridge.hpp"
+#include "sim_bridge.hpp"  // daemon/src's SimBridge: magcald_core's include dir is searched first
 #include "state_dir.hpp"
 #include "storage.hpp"
 #include "utc_time.hpp"
