@@ -364,30 +364,40 @@ TEST(DeviceApi, ACutSelftestJsonIsSetAsideAtStartAndNotOverwritten) {
   EXPECT_EQ(device.json()["self_tests"], json::array());
 }
 
-// So is a damaged pending_selftest.json; the daemon runs on and keeps the next pending test.
-TEST(DeviceApi, ADamagedPendingSelftestJsonIsSetAsideAndListedInStatus) {
-  auto daemon = start_daemon({"--device", "sim:rate=75"});
-  daemon->send_signal(SIGTERM);
-  ASSERT_TRUE(daemon->wait_exit(30s));
-  const fs::path pending = daemon->state_dir() / "pending_selftest.json";
-  const std::string damaged = R"({"self_tests": "none"})";
-  std::ofstream(pending, std::ios::trunc) << damaged;
-
-  daemon->start();
-  ASSERT_TRUE(daemon->wait_healthy(30s)) << daemon->log_text();
-  const auto status = daemon->get("/status");
+// Stops `daemon`, writes `text` as its pending_selftest.json, starts it again and checks that
+// /status lists that one file as set aside, renamed, its bytes kept, and that the log says so
+// (with `log_tail` after the new name); `aside` is the new name.
+void restart_on_pending_selftests(DaemonProcess& daemon, const std::string& text,
+                                  const std::string& log_tail, std::string& aside) {
+  daemon.send_signal(SIGTERM);
+  ASSERT_TRUE(daemon.wait_exit(30s));
+  const fs::path pending = daemon.state_dir() / "pending_selftest.json";
+  std::ofstream(pending, std::ios::trunc) << text;
+  daemon.start();
+  ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+  const auto status = daemon.get("/status");
   ASSERT_EQ(status.status, 200) << status.body;
   const json set_aside = status.json()["storage"]["set_aside"];
   ASSERT_EQ(set_aside.size(), 1u) << status.body;
-  const std::string aside = set_aside[0];
+  aside = set_aside[0];
   EXPECT_EQ(aside.rfind(pending.string() + ".corrupt-", 0), 0u) << aside;
-  EXPECT_EQ(read_text(aside), damaged);
-  EXPECT_NE(daemon->log_text().find(pending.string() + " is damaged; set aside as " + aside),
-            std::string::npos)
-      << daemon->log_text();
+  EXPECT_EQ(read_text(aside), text);
+  EXPECT_NE(
+      daemon.log_text().find(pending.string() + " is damaged; set aside as " + aside + log_tail),
+      std::string::npos)
+      << daemon.log_text();
+}
+
+// So is a damaged pending_selftest.json; the daemon runs on and keeps the next pending test.
+TEST(DeviceApi, ADamagedPendingSelftestJsonIsSetAsideAndListedInStatus) {
+  auto daemon = start_daemon({"--device", "sim:rate=75"});
+  std::string aside;
+  ASSERT_NO_FATAL_FAILURE(
+      restart_on_pending_selftests(*daemon, R"({"self_tests": "none"})", "", aside));
   const auto test = daemon->post("/selftest");
   ASSERT_EQ(test.status, 200) << test.body;
-  EXPECT_EQ(read_json(pending)["self_tests"], json::array({test.json()}));
+  EXPECT_EQ(read_json(daemon->state_dir() / "pending_selftest.json")["self_tests"],
+            json::array({test.json()}));
 }
 
 // A pending_selftest.json that parses but holds an entry that is no self-test passes start-up's
@@ -397,26 +407,12 @@ TEST(DeviceApi, APendingSelftestJsonWithAnEntryThatIsNoSelfTestIsListedAndCounte
   auto daemon = start_daemon({"--device", "sim:rate=75"});
   const auto test = daemon->post("/selftest");
   ASSERT_EQ(test.status, 200) << test.body;
-  daemon->send_signal(SIGTERM);
-  ASSERT_TRUE(daemon->wait_exit(30s));
-  const fs::path pending = daemon->state_dir() / "pending_selftest.json";
   const std::string hostile =
       json{{"self_tests", json::array({test.json(), {{"x", 1}}})}}.dump(2) + "\n";
-  std::ofstream(pending, std::ios::trunc) << hostile;
-
-  daemon->start();
-  ASSERT_TRUE(daemon->wait_healthy(30s)) << daemon->log_text();
-  const auto status = daemon->get("/status");
-  ASSERT_EQ(status.status, 200) << status.body;
-  const json set_aside = status.json()["storage"]["set_aside"];
-  ASSERT_EQ(set_aside.size(), 1u) << status.body;
-  const std::string aside = set_aside[0];
-  EXPECT_EQ(aside.rfind(pending.string() + ".corrupt-", 0), 0u) << aside;
-  EXPECT_EQ(read_text(aside), hostile);
-  EXPECT_NE(daemon->log_text().find(pending.string() + " is damaged; set aside as " + aside +
-                                    ", its other self-tests are loaded"),
-            std::string::npos)
-      << daemon->log_text();
+  std::string aside;
+  ASSERT_NO_FATAL_FAILURE(
+      restart_on_pending_selftests(*daemon, hostile, ", its other self-tests are loaded", aside));
+  const fs::path pending = daemon->state_dir() / "pending_selftest.json";
   const auto metrics = daemon->get("/metrics");
   EXPECT_NE(metrics.body.find("\nmagcal_files_set_aside_total 1\n"), std::string::npos)
       << metrics.body;
