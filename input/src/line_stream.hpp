@@ -10,6 +10,7 @@
 #include <string>
 #include <string_view>
 
+#include "byte_order_marks.hpp"
 #include "magcal/input/sample_file.hpp"
 #include "plain_line.hpp"
 #include "sample_reader.hpp"
@@ -37,16 +38,15 @@ class LineStream {
       std::memset(buffer_.get() + held + got, 0, kLineSlackBytes);
       const bool at_end = got == 0;
       std::string_view data(buffer_.get(), held + got);
-      if (!bom_checked) {
-        if (data.size() < 3 && !at_end) {  // too little yet to tell
+      if (!bom_checked) {  // once a stream: its first bytes, never a line's
+        if (data.size() < kFirstBytes && !at_end) {  // too little yet to tell
           held = data.size();
           continue;
         }
         bom_checked = true;
-        refuse_other_encodings(data);
         // A UTF-8 byte order mark (spreadsheet CSV exports write one) would glue onto the
         // first name.
-        if (data.substr(0, 3) == "\xEF\xBB\xBF") data.remove_prefix(3);
+        data.remove_prefix(utf8_mark_or_refuse(data));
       }
       std::size_t start = 0;
       while (true) {
@@ -99,21 +99,25 @@ class LineStream {
                            true);
   }
 
-  // Text that is not the reader's (UTF-8 or ASCII), told by its first bytes: read as lines, its
+  // The bytes of the UTF-8 byte order mark `start` begins with (0 without one); text that is
+  // not the reader's (UTF-8 or ASCII), told by its first bytes, is refused: read as lines, its
   // NULs or compressed bytes would be called a binary capture of the bridge, and the advice for
   // one leads nowhere.
-  static void refuse_other_encodings(std::string_view start) {
-    if (start.starts_with("\xFF\xFE") || start.starts_with("\xFE\xFF")) {
-      throw SampleFileError(1,
-                            "line 1: the file is UTF-16 text (it starts with a UTF-16 byte order "
-                            "mark); save it as UTF-8 (iconv -f UTF-16 -t UTF-8)");
+  static std::size_t utf8_mark_or_refuse(std::string_view start) {
+    const ByteOrderMark* mark = find_byte_order_mark(start);
+    if (mark != nullptr && mark->encoding != kUtf8) {
+      const std::string encoding(mark->encoding);
+      throw SampleFileError(1, "line 1: the file is " + encoding + " text (it starts with a " +
+                                   encoding + " byte order mark); save it as UTF-8 (iconv -f " +
+                                   encoding + " -t UTF-8)");
     }
-    if (start.starts_with("\x1F\x8B")) {  // gzip's magic bytes (RFC 1952, 2.3.1)
+    if (start.starts_with(kGzipMagic)) {
       throw SampleFileError(1,
                             "line 1: the data is gzip-compressed (it starts with gzip's magic "
                             "bytes); give the file a name ending .gz, or decompress it first "
                             "(zcat)");
     }
+    return mark == nullptr ? 0 : mark->bytes.size();
   }
 
   // A full buffer without a newline: malformed, or skipped up to its newline with skip_bad.
@@ -123,6 +127,11 @@ class LineStream {
                                                 " bytes, not a sample line");
     discarding_ = true;
   }
+
+  // gzip's magic bytes (RFC 1952, 2.3.1): not a byte order mark, so not in their table.
+  static constexpr std::string_view kGzipMagic = "\x1F\x8B";
+  // The first bytes of a stream that tell its encoding: the longest mark, or gzip's magic.
+  static constexpr std::size_t kFirstBytes = std::max(kLongestByteOrderMark, kGzipMagic.size());
 
   // A longest line and its newline: a line of kMaxLineBytes is read, a longer one refused.
   static constexpr std::size_t kBufferBytes = kMaxLineBytes + 1;

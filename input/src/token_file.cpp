@@ -8,6 +8,7 @@
 #include <cstdlib>
 #include <string_view>
 
+#include "byte_order_marks.hpp"
 #include "magcal/input/small_file.hpp"
 
 namespace magcal::input {
@@ -24,18 +25,6 @@ const char* const kServiceAdvice =
     "a systemd service with DynamicUser= (as the packaged magcald.service), which has no fixed "
     "uid to own the file, takes the token as a credential instead: LoadCredential= in the unit, "
     "token-credential in magcald.conf";
-
-// The byte-order marks an editor may put at the start of a text file ("UTF-8 with BOM", or
-// Windows Notepad's "Unicode"): bytes no token has, though an editor shows none of them.
-struct ByteOrderMark {
-  std::string_view bytes;
-  const char* encoding;
-};
-constexpr ByteOrderMark kByteOrderMarks[] = {
-    {"\xEF\xBB\xBF", "UTF-8"},
-    {"\xFF\xFE", "UTF-16 little-endian"},
-    {"\xFE\xFF", "UTF-16 big-endian"},
-};
 
 bool is_space(char c) {
   return c == ' ' || c == '\t' || c == '\r' || c == '\v' || c == '\f';
@@ -72,14 +61,13 @@ TokenFile accept(const SmallFileRead& file, const std::string& what, bool warn_r
     return result;
   }
   const std::string& text = file.text;
-  for (const ByteOrderMark& mark : kByteOrderMarks) {
-    if (text.starts_with(mark.bytes)) {
-      result.error = what + " starts with a " + mark.encoding + " byte-order mark (" +
-                     hex_bytes(mark.bytes) +
-                     "), which an editor does not show but would be sent as part of the token; "
-                     "save the file without it (UTF-8 without BOM, or plain ASCII)";
-      return result;
-    }
+  // Bytes no token has, though an editor shows none of them.
+  if (const detail::ByteOrderMark* mark = detail::find_byte_order_mark(text)) {
+    result.error = what + " starts with a " + std::string(mark->name) + " byte-order mark (" +
+                   hex_bytes(mark->bytes) +
+                   "), which an editor does not show but would be sent as part of the token; "
+                   "save the file without it (UTF-8 without BOM, or plain ASCII)";
+    return result;
   }
   std::string line = text.substr(0, text.find('\n'));
   std::size_t begin = 0;
