@@ -1,8 +1,9 @@
-# input/: the sample-file reader, fed text, streams, real files and gzip files.
+# input/: the sample-file reader, fed text, streams, real files and gzip files; the token-file
+# reader on byte-order marks.
 # Also runs under qemu-user in CI's arm64 stage (scripts/arm64-stage.sh selects label arm64).
 set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(input_test sample_file_test.cpp line_stream_test.cpp sample_scan_test.cpp
-  small_file_test.cpp regular_file_test.cpp)
+  small_file_test.cpp regular_file_test.cpp byte_order_mark_test.cpp)
 target_link_libraries(input_test
   PRIVATE magcal_input magcal_test_files GTest::gtest_main Threads::Threads magcal_warnings)
 # A permission is only refused to an unprivileged user (CI runs as root): the EACCES cases run
