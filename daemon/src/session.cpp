@@ -287,6 +287,10 @@ json Session::to_json() const {
 json Session::to_file_json() const {
   json saved = to_json();
   saved["format_version"] = kFileFormat;
+  // Only when there is one: a reader from before it meets no key it does not know.
+  if (unwritten)
+    saved["unwritten_samples"] = {{"samples_on_disk", unwritten->samples_on_disk},
+                                  {"why", unwritten->why}};
   return saved;
 }
 
@@ -330,6 +334,19 @@ SessionFromJson Session::from_json(const json& saved) {
         recorded_chip_source(string_field(saved, "chip_source"), tells_default_chip(saved));
   s.units = string_field(saved, "units");
   s.sample_count = optional_field<std::uint64_t>(saved, "samples").value_or(0);
+  if (const auto record = saved.find("unwritten_samples");
+      record != saved.end() && !record->is_null()) {
+    const auto on_disk = record->is_object()
+                             ? optional_field<std::uint64_t>(*record, "samples_on_disk")
+                             : std::nullopt;
+    const auto why =
+        record->is_object() ? optional_field<std::string>(*record, "why") : std::nullopt;
+    if (on_disk && why)
+      s.unwritten = UnwrittenSamples{*on_disk, *why};
+    else  // the samples routes then take a short file for one cut or edited
+      read.ignored.push_back("unwritten_samples " + record->dump() +
+                             " is not {samples_on_disk, why}; loaded as none");
+  }
   if (saved.contains("coverage") && saved["coverage"].is_object() &&
       read_hit_text(string_field(saved["coverage"], "hit"), s.hit))
     s.regions_hit = static_cast<int>(std::count(s.hit.begin(), s.hit.end(), true));

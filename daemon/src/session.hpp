@@ -86,6 +86,15 @@ std::optional<SessionId> parse_session_id(const std::string& id);
 
 struct SessionFromJson;
 
+// What reached a session's samples.csv once magcald gave up writing it (a full disk for too
+// long): the rest of its samples were never written. Kept in session.json, so a restart still
+// tells such a file from one cut or edited since.
+struct UnwrittenSamples {
+  std::uint64_t samples_on_disk = 0;  // the first this many samples are in the file
+  std::string why;                    // the error that kept the rest out
+  bool operator==(const UnwrittenSamples&) const = default;
+};
+
 class Session {
  public:
   using Clock = std::chrono::steady_clock;
@@ -150,7 +159,7 @@ class Session {
   }
   // The session object of the API (web/API.md).
   nlohmann::json to_json() const;
-  // session.json: the session object and its format_version.
+  // session.json: the session object, its format_version and `unwritten` (unwritten_samples).
   nlohmann::json to_file_json() const;
   // A session.json read back (every format_version written so far): what to_file_json wrote,
   // but `result` and `verification` (their own files), and what follows from them
@@ -182,7 +191,10 @@ class Session {
   bool chip_named_by_samples = false;
 
   std::uint64_t sample_count = 0;  // authoritative (old sessions release their samples)
-  SampleChunks samples;            // held for the newest session only, counts
+  // Set when magcald gave up writing samples.csv; nullopt while every sample reached it or may
+  // still. Not in the session object: the samples routes' refusal says it.
+  std::optional<UnwrittenSamples> unwritten;
+  SampleChunks samples;  // held for the newest session only, counts
   double rate_hz = 0;
   std::deque<std::pair<Clock::time_point, std::uint64_t>> rate_window;
 

@@ -1421,6 +1421,7 @@ void expect_same_session(const Session& back, const Session& s) {
   EXPECT_EQ(back.chip_source, s.chip_source);
   EXPECT_EQ(back.units, s.units);
   EXPECT_EQ(back.sample_count, s.sample_count);
+  EXPECT_EQ(back.unwritten, s.unwritten);
   EXPECT_EQ(back.hit, s.hit);
   EXPECT_EQ(back.regions_hit, s.regions_hit);
 }
@@ -1444,6 +1445,7 @@ TEST(Session, FromJsonReadsBackEveryFieldToFileJsonWrote) {
   s.chip = "qmc5883l";
   s.units = "gauss";
   s.sample_count = 1234;
+  s.unwritten = UnwrittenSamples{1000, "cannot write samples: No space left on device"};
   for (std::size_t i = 0; i < s.hit.size(); i += 3) s.hit[i] = true;
   s.regions_hit = static_cast<int>(std::count(s.hit.begin(), s.hit.end(), true));
   for (const auto& reason : kStopReasonNames) {
@@ -1468,6 +1470,36 @@ TEST(Session, FromJsonReadsBackEveryFieldToFileJsonWrote) {
   ASSERT_TRUE(read.session) << read.error;
   expect_same_session(*read.session, bare);
   EXPECT_FALSE(read.session->chip_source.has_value());
+  // Every sample written: no record in the file, so a magcald from before it reads the same.
+  EXPECT_FALSE(bare.to_file_json().contains("unwritten_samples"));
+  EXPECT_FALSE(s.to_json().contains("unwritten_samples"));  // the file's, not the API's
+}
+
+// A record of unwritten samples that is not one (a hand edit) loads as none, said in words: the
+// short file then reads as cut, never as unwritten for a reason nobody gave.
+TEST(Session, FromJsonLoadsADamagedUnwrittenRecordAsNone) {
+  const std::string head = R"({"id": "20261201-120000-1", "state": "stopped", "samples": 9, )";
+  const SessionFromJson good = Session::from_json(nlohmann::json::parse(
+      head + R"("unwritten_samples": {"samples_on_disk": 4, "why": "disk full"}})"));
+  ASSERT_TRUE(good.session) << good.error;
+  EXPECT_EQ(good.session->unwritten, (UnwrittenSamples{4, "disk full"}));
+  EXPECT_TRUE(good.ignored.empty());
+  for (const char* record : {R"("x")", R"({"samples_on_disk": -4, "why": "disk full"})",
+                             R"({"samples_on_disk": 4})", R"({"why": "disk full"})"}) {
+    SCOPED_TRACE(record);
+    const SessionFromJson read =
+        Session::from_json(nlohmann::json::parse(head + R"("unwritten_samples": )" + record + "}"));
+    ASSERT_TRUE(read.session) << read.error;
+    EXPECT_FALSE(read.session->unwritten);
+    EXPECT_EQ(read.session->sample_count, 9u);
+    ASSERT_EQ(read.ignored.size(), 1u);
+    EXPECT_NE(read.ignored[0].find("unwritten_samples"), std::string::npos) << read.ignored[0];
+  }
+  const SessionFromJson none =
+      Session::from_json(nlohmann::json::parse(head + R"("unwritten_samples": null})"));
+  ASSERT_TRUE(none.session);
+  EXPECT_FALSE(none.session->unwritten);
+  EXPECT_TRUE(none.ignored.empty());
 }
 
 // The files older magcalds wrote load as they did: their chip_source by the format they were
