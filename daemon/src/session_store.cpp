@@ -1,6 +1,7 @@
 #include "session_store.hpp"
 
 #include <algorithm>
+#include <cstdlib>
 #include <span>
 
 #include "log.hpp"
@@ -17,6 +18,17 @@ namespace {
 
 // Unwritten sample bytes kept for a broken disk before giving up on the file (~2 M samples).
 constexpr std::size_t kMaxPendingBytes = 64u << 20;
+
+// kMaxPendingBytes, or MAGCAL_UNWRITTEN_LIMIT_BYTES when set: a test lowers it to reach the
+// give-up on a small full disk without sending 64 MiB of samples. Unset, read once.
+std::size_t max_pending_bytes() {
+  static const std::size_t limit = [] {
+    const char* text = std::getenv("MAGCAL_UNWRITTEN_LIMIT_BYTES");
+    const unsigned long long asked = text != nullptr ? std::strtoull(text, nullptr, 10) : 0;
+    return asked > 0 ? static_cast<std::size_t>(asked) : kMaxPendingBytes;
+  }();
+  return limit;
+}
 
 // Who named a session's chip, for its /samples line and its results. The loader gives every
 // session with a chip one (StateDir, recorded_chip_source); a session with none has no chip.
@@ -38,9 +50,10 @@ struct SessionStore::Stored : Session {
   // take a result.json or verification.json, which a crash would otherwise leave in a
   // directory without a session.json.
   bool session_on_disk = false;
-  // The sample lines the writer knows reached samples.csv (a loaded session: all it recorded).
-  // Fewer than sample_count while a disk error keeps the rest unwritten, or for good once the
-  // writer gave up on the file; `unwritten_why` is the error that kept the last ones out.
+  // The sample lines the writer knows reached samples.csv (a loaded session: all it recorded,
+  // or what its `unwritten` record says). Fewer than sample_count while a disk error keeps the
+  // rest unwritten, or for good once the writer gave up on the file (then `unwritten` says so
+  // in session.json); `unwritten_why` is the error that kept the last ones out.
   std::uint64_t samples_on_disk = 0;
   std::string unwritten_why;
   // Under write_mutex_: the writer's side, samples.csv's fd, whose bytes are `pending`.
@@ -191,11 +204,15 @@ void SessionStore::record_sync_job_locked(Stored& s, const SyncJob& job,
     s.unwritten_why = outcome.errors.back();
   // Unwritten bytes go back in front of what arrived meanwhile: the file never gets a hole.
   if (outcome.written < job.bytes.size()) s.pending.insert(0, job.bytes, outcome.written);
-  if (s.pending.size() > kMaxPendingBytes) {
+  if (s.pending.size() > max_pending_bytes()) {
     s.pending.clear();
     s.pending.shrink_to_fit();
     s.files.log_broken = true;
     s.files.log.close();
+    // Into session.json (once the disk takes it), so a restart does not take the short file
+    // for one cut or edited.
+    s.unwritten = UnwrittenSamples{s.samples_on_disk, s.unwritten_why};
+    changed_locked(s);
     log::error("storage: giving up on the samples file of session " + s.id +
                "; its samples are kept in memory only");
   }
@@ -388,9 +405,11 @@ struct WrittenSamples {
   std::string why;             // the error that kept the rest out
 };
 
-WrittenSamples written_of(const SessionFiles& files, std::uint64_t recorded, std::uint64_t on_disk,
+// A loaded session the writer gave up on before a restart has its record only (unwritten).
+WrittenSamples written_of(const SessionFiles& files, const Session& s, std::uint64_t on_disk,
                           const std::string& why) {
-  return {recorded, std::min(on_disk, recorded), files.log_broken,
+  return {s.sample_count, std::min(on_disk, s.sample_count),
+          files.log_broken || s.unwritten.has_value(),
           why.empty() ? std::string("a storage error") : why};
 }
 
@@ -439,7 +458,7 @@ std::variant<FitSnapshot, std::string> SessionStore::session_samples(const std::
       return snapshot;
     }
     file = state_dir_.session_file(s->id, StateDir::kSamplesFile).full();
-    written = written_of(s->files, s->sample_count, s->samples_on_disk, s->unwritten_why);
+    written = written_of(s->files, *s, s->samples_on_disk, s->unwritten_why);
   }
   // An older session is on disk only; reading it must not hold up the I/O thread or /status.
   storage::LoadedSamples loaded = storage::read_samples_csv(file);
@@ -461,7 +480,7 @@ std::variant<SessionStore::SamplesFile, std::string> SessionStore::session_sampl
     found = SamplesFile{id, s->chip, s->units, chip_source_of(*s), 0, nullptr, std::nullopt};
     if (s == current_locked()) return found;
     path = state_dir_.session_file(s->id, StateDir::kSamplesFile).full();
-    written = written_of(s->files, s->sample_count, s->samples_on_disk, s->unwritten_why);
+    written = written_of(s->files, *s, s->samples_on_disk, s->unwritten_why);
   }
   // Counted as read_samples_csv loads it, so the check refuses what session_samples refuses.
   auto reader = std::make_shared<storage::SamplesReader>(path);
@@ -776,7 +795,10 @@ void SessionStore::load() {
     std::lock_guard lock(mutex_);
     for (auto& entry : loaded.sessions) {
       auto s = std::make_unique<Stored>(std::move(entry.session));
-      s->samples_on_disk = s->sample_count;  // what the loader read, or session.json's count
+      // What the loader read, or session.json's count; or what its record says reached the
+      // file when magcald gave up on it, and why the rest never did.
+      s->samples_on_disk = s->unwritten ? s->unwritten->samples_on_disk : s->sample_count;
+      if (s->unwritten) s->unwritten_why = s->unwritten->why;
       // sync() below rewrites a recovered session's session.json, unless a file of it could
       // not be read: what was read of it is not the session.
       if (entry.recovered && !entry.keep_files) changed_locked(*s);

@@ -259,6 +259,112 @@ TEST_F(StorageFaults, AnOlderSessionsSamplesKeptOutByAFullDiskAreSaidToBeUnwritt
   EXPECT_TRUE(daemon->running());
 }
 
+// The full disk lasts until magcald gives up on the session's samples.csv (after 64 MiB unwritten;
+// MAGCAL_UNWRITTEN_LIMIT_BYTES lowers that to a few hundred samples). The older session's
+// samples are refused saying the rest were never written and why, not as a cut file, and
+// space coming back does not change that. Nor does a restart: session.json recorded what
+// reached the file and why, so the refusal after it is word for word the one before.
+TEST_F(StorageFaults, SamplesMagcaldGaveUpOnAreSaidNeverWrittenAlsoAfterARestart) {
+  ASSERT_NO_FATAL_FAILURE(mount_tmpfs("256k"));
+  start_daemon({"MAGCAL_UNWRITTEN_LIMIT_BYTES=1000"});
+  std::string first;
+  ASSERT_NO_FATAL_FAILURE(start_session(first));
+  const fs::path samples_file = session_path(first) / "samples.csv";
+  Bridge bridge(97);
+  bridge.send(pty, 300);
+  ASSERT_TRUE(
+      wait_until([&] { return parse_samples_csv(read_text(samples_file)).size() == 300; }, 5s));
+
+  // More than the file's last page takes, and more than the limit beyond it.
+  fill(state / "filler");
+  bridge.send(pty, 1000);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 1300; }, 10s));
+  ASSERT_TRUE(wait_until(
+      [&] {
+        return daemon->log_text().find("giving up on the samples file of session " + first) !=
+               std::string::npos;
+      },
+      10s))
+      << daemon->log_text();
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  std::string second;
+  ASSERT_NO_FATAL_FAILURE(start_session(second));  // the disk is still full
+
+  const std::string verify = json{{"calibration", first}, {"session", first}}.dump();
+  // The messages of GET /sessions/FIRST/samples and POST /verify of it, both refused.
+  const auto refusals = [&] {
+    std::vector<std::string> messages;
+    for (const auto& reply :
+         {daemon->get("/sessions/" + first + "/samples"), daemon->post("/verify", verify)}) {
+      EXPECT_EQ(reply.status, 409) << reply.body;
+      const json body = json::parse(reply.body, nullptr, false);
+      EXPECT_EQ(body.is_object() ? body["error"].value("code", "") : "", "SAMPLES_UNAVAILABLE")
+          << reply.body;
+      messages.push_back(body.is_object() ? body["error"].value("message", "") : reply.body);
+    }
+    return messages;
+  };
+  const std::vector<std::string> while_full = refusals();
+  const std::string holds = samples_file.string() + " holds ";
+  const std::size_t at = while_full[0].find(holds);
+  ASSERT_NE(at, std::string::npos) << while_full[0];
+  // The 300 before the disk filled, and what fitted in its last page.
+  const std::size_t on_disk = std::stoul(while_full[0].substr(at + holds.size()));
+  EXPECT_GE(on_disk, 300u) << while_full[0];
+  EXPECT_LT(on_disk, 1300u) << while_full[0];
+  // The file as the writer left it: the first samples sent, then a line the full page cut.
+  const auto whole_lines = [&] {
+    const std::string text = read_text(samples_file);
+    return parse_samples_csv(text.substr(0, text.rfind('\n') + 1));
+  };
+  const std::vector<Reading> kept = whole_lines();
+  EXPECT_EQ(kept.size(), on_disk);
+  EXPECT_TRUE(is_prefix(kept, bridge.sent()));
+  for (const std::string& message : while_full) {
+    EXPECT_NE(message.find(holds + std::to_string(on_disk) +
+                           " of the 1300 samples the session recorded: the other " +
+                           std::to_string(1300 - on_disk) +
+                           " were never written (magcald gave up on the file after: cannot "
+                           "write samples: No space left on device); see /status storage"),
+              std::string::npos)
+        << message;
+    EXPECT_EQ(message.find("cut or edited"), std::string::npos) << message;
+  }
+
+  // Space returns: the record reaches session.json; the given-up file stays as it was.
+  fs::remove(state / "filler");
+  const fs::path session_file = session_path(first) / "session.json";
+  json saved;
+  ASSERT_TRUE(wait_until(
+      [&] {
+        saved = json::parse(read_text(session_file), nullptr, false);
+        return saved.is_object() && saved.contains("unwritten_samples");
+      },
+      10s))
+      << read_text(session_file) << "\n"
+      << daemon->log_text();
+  EXPECT_EQ(saved["samples"], 1300);
+  EXPECT_EQ(saved["unwritten_samples"],
+            (json{{"samples_on_disk", on_disk},
+                  {"why", "cannot write samples: No space left on device"}}));
+  EXPECT_EQ(refusals(), while_full);
+  EXPECT_FALSE(daemon->get("/sessions/" + first).json().contains("unwritten_samples"));
+
+  // A restart: the same refusals, from session.json alone.
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  daemon->send_signal(SIGTERM);
+  ASSERT_TRUE(daemon->wait_exit(5s).has_value());
+  daemon->start();
+  ASSERT_TRUE(daemon->wait_healthy());
+  EXPECT_EQ(daemon->get("/sessions/" + first).json()["samples"], 1300);
+  EXPECT_EQ(refusals(), while_full);
+  EXPECT_EQ(whole_lines(), kept);  // the old session's file is loaded, not cut or rewritten
+  std::cout << "[ figures  ] gave up on a full disk: " << on_disk
+            << " of 1300 samples in samples.csv; the refusal after a restart is the same\n";
+  EXPECT_TRUE(daemon->running());
+}
+
 TEST_F(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritable) {
   ASSERT_NO_FATAL_FAILURE(mount_tmpfs("4m"));
   start_daemon();
