@@ -46,6 +46,8 @@ class SamplesReader {
   std::size_t complete_bytes() const { return complete_bytes_; }
   // Where that line begins in the file.
   std::size_t line_begin() const { return line_begin_; }
+  // The file's size when it was opened (0 when it is not open).
+  std::size_t size_at_open() const { return static_cast<std::size_t>(opened_.st_size); }
   // Appends the file's bytes [offset, offset + size) to `out` (pread: where next() reads is
   // untouched). False when the file now ends before them (cut) or a read fails (error()).
   bool read_at(std::size_t offset, std::size_t size, std::string& out);

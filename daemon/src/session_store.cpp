@@ -442,7 +442,7 @@ std::variant<FitSnapshot, std::string> SessionStore::session_samples(const std::
     written = written_of(s->files, s->sample_count, s->samples_on_disk, s->unwritten_why);
   }
   // An older session is on disk only; reading it must not hold up the I/O thread or /status.
-  storage::LoadedSamples loaded = storage::read_samples_csv(file);
+  storage::LoadedSamples loaded = storage::read_samples_csv(file, written.recorded);
   if (auto why = samples_unavailable(file, loaded, loaded.samples.size(), written))
     return std::move(*why);
   snapshot.samples = std::move(loaded.samples);

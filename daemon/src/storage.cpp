@@ -4,9 +4,11 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <charconv>
 #include <chrono>
+#include <cstdint>
 #include <cstdlib>
 #include <cstring>
 #include <ctime>
@@ -26,6 +28,10 @@ namespace magcal::daemon::storage {
 namespace fs = std::filesystem;
 
 namespace {
+
+// "0,0,0\n": three one-digit numbers, two commas and a newline; no line of samples.csv that
+// holds a sample is shorter, so a file of N bytes holds at most N / 6 samples.
+constexpr std::uint64_t kShortestSampleLine = 6;
 
 // MAGCAL_SYNC_DELAY_MS: every fsync/fdatasync first sleeps this long, a stand-in for a slow
 // disk (the test machines have neither dm-delay nor a FUSE file system) for measuring what a
@@ -342,14 +348,15 @@ void SampleLog::close() {
   fd_ = -1;
 }
 
-LoadedSamples read_samples_csv(const fs::path& path) {
-  LoadedSamples loaded;
-  const LoadedSamples counts = read_samples_csv(
-      path, [&](const Eigen::Vector3d& sample) { loaded.samples.push_back(sample); });
-  if (counts.error) return counts;
-  std::vector<Eigen::Vector3d> samples = std::move(loaded.samples);
-  loaded = counts;
-  loaded.samples = std::move(samples);
+LoadedSamples read_samples_csv(const fs::path& path, std::uint64_t recorded) {
+  SamplesReader reader(path);
+  std::vector<Eigen::Vector3d> samples;
+  if (reader.is_open())
+    samples.reserve(static_cast<std::size_t>(
+        std::min<std::uint64_t>(recorded, reader.size_at_open() / kShortestSampleLine)));
+  LoadedSamples loaded =
+      read_samples(reader, [&](const Eigen::Vector3d& sample) { samples.push_back(sample); });
+  if (!loaded.error) loaded.samples = std::move(samples);
   return loaded;
 }
 

@@ -10,6 +10,7 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 #include <filesystem>
 #include <functional>
 #include <optional>
@@ -89,7 +90,10 @@ struct LoadedSamples {
   bool exists = true;       // false: there is no such file (no samples, and no error)
 };
 
-LoadedSamples read_samples_csv(const std::filesystem::path& path);
+// `recorded`, session.json's count (0: none kept), is reserved so the vector never doubles and
+// copies, but only as many as the file's size leaves room for: a damaged or edited count must
+// not allocate what the file cannot hold.
+LoadedSamples read_samples_csv(const std::filesystem::path& path, std::uint64_t recorded = 0);
 // The same, each sample handed to `on_sample` as it is read rather than kept, so a caller that
 // keeps them elsewhere (SampleChunks) never holds them twice. With `error`, drop what it got.
 LoadedSamples read_samples_csv(const std::filesystem::path& path,
