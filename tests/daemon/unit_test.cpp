@@ -326,6 +326,29 @@ TEST(Storage, TornLastLineIsDroppedAndCounted) {
   EXPECT_EQ(damaged.bad_lines, 2u);
 }
 
+// session.json's count is reserved, so 1000 samples take room for 1000, not the 1024 a growing
+// vector doubles to; a count beyond what the file's bytes can hold (6 a line at least) reserves
+// only what they can, so a damaged count of 1e12 reads the file instead of throwing bad_alloc.
+TEST(Storage, ReadingSamplesReservesTheRecordedCountNoMoreThanTheFileCanHold) {
+  const TempDir dir("magcald-unit");
+  const fs::path file = dir.path() / "samples.csv";
+  std::string text = "x_uT,y_uT,z_uT\n";
+  for (int i = 0; i < 1000; ++i) storage::append_sample_line(text, {i / 7.0, -i / 3.0, 1});
+  write_text(file, text);
+  const auto recorded = storage::read_samples_csv(file, 1000);
+  EXPECT_EQ(recorded.samples.size(), 1000u);
+  EXPECT_EQ(recorded.samples.capacity(), 1000u);
+  const auto damaged = storage::read_samples_csv(file, 1'000'000'000'000);
+  EXPECT_EQ(damaged.samples.size(), 1000u);
+  EXPECT_LE(damaged.samples.capacity(), text.size() / 6);
+  write_text(file, "x,y,z\n1,2,3\n");
+  const auto tiny = storage::read_samples_csv(file, 1'000'000'000'000);
+  EXPECT_EQ(tiny.samples.size(), 1u);
+  EXPECT_LE(tiny.samples.capacity(), 2u);
+  EXPECT_EQ(storage::read_samples_csv(dir.path() / "none.csv", 1000).samples.capacity(), 0u)
+      << "no file, nothing reserved";
+}
+
 // The reader holds one 64 KiB block: lines that straddle blocks are whole, a line longer than
 // a block is one malformed line (or the torn end), and a second pass reads the same lines.
 TEST(Storage, SamplesReaderJudgesLinesAcrossBlocksAndRereadsTheFile) {

@@ -30,13 +30,17 @@ using nlohmann::json;
 
 namespace {
 
-// Peak resident memory of a process in kB (VmHWM of /proc/PID/status), 0 if unread.
-std::size_t peak_rss_kb(pid_t pid) {
+// A figure of /proc/PID/status in kB ("VmHWM:", peak resident memory), 0 if unread.
+std::size_t status_kb(pid_t pid, const std::string& field) {
   std::ifstream status("/proc/" + std::to_string(pid) + "/status");
   std::string line;
   while (std::getline(status, line))
-    if (line.starts_with("VmHWM:")) return std::stoul(line.substr(6));
+    if (line.starts_with(field)) return std::stoul(line.substr(field.size()));
   return 0;
+}
+
+std::size_t peak_rss_kb(pid_t pid) {
+  return status_kb(pid, "VmHWM:");
 }
 
 // A stopped session `id` of `samples` samples in `state`, as magcald writes it (rows in the
@@ -187,6 +191,38 @@ TEST(OlderSessionSamples, AreServedAsTheirFileHoldsThemInBoundedMemory) {
                              "(1 malformed lines)"),
             std::string::npos)
       << edited.body;
+}
+
+// POST /verify reads an older session with room reserved for session.json's count. A count
+// edited to 1e12 over a 600-row file is refused as any short file is, naming both counts, and
+// reserves no more than the file's bytes can hold: the daemon's peak of address space (VmPeak,
+// which counts an allocation never touched, as RSS does not) stays far below the 24 TB that
+// 1e12 samples would take.
+TEST(OlderSessionSamples, ASessionJsonClaimingTrillionsOfSamplesIsRefusedWithoutAllocatingThem) {
+  TempDir state("magcal-older-samples-claim");
+  const auto file = write_session(state.path(), "20261201-120000-1", 600);
+  write_session(state.path(), "20261201-140000-2", 600);
+  const auto session_json = file.parent_path() / "session.json";
+  std::string saved = read_text(session_json);
+  const std::string count = R"("samples": 600,)";
+  ASSERT_NE(saved.find(count), std::string::npos) << saved;
+  saved.replace(saved.find(count), count.size(), R"("samples": 1000000000000,)");
+  write_text(session_json, saved);
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+  ASSERT_EQ(daemon->post("/fit").status, 200) << "the newest session's fit, to verify with";
+  const auto verified =
+      daemon->post("/verify", R"({"calibration": "latest", "session": "20261201-120000-1"})");
+  EXPECT_EQ(verified.status, 409) << verified.body;
+  EXPECT_EQ(verified.json()["error"]["code"], "SAMPLES_UNAVAILABLE") << verified.body;
+  EXPECT_NE(verified.body.find(file.string() +
+                               " holds 600 of the 1000000000000 samples the session recorded"),
+            std::string::npos)
+      << verified.body;
+  const std::size_t peak_kb = status_kb(daemon->pid(), "VmPeak:");
+  EXPECT_GT(peak_kb, 0u);
+  EXPECT_LT(peak_kb, std::size_t{16} << 20) << "VmPeak " << peak_kb << " kB";  // 16 GiB
+  EXPECT_EQ(daemon->get("/health").status, 200);
 }
 
 // A file with a malformed line among all of the session's rows is served (the check counted
