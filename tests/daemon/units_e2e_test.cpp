@@ -12,12 +12,12 @@
 #include <map>
 #include <memory>
 #include <string>
-#include <string_view>
 #include <utility>
 #include <vector>
 
 #include "daemon_harness.hpp"
 #include "daemon_on.hpp"
+#include "linked_tty.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/sim/simulator.hpp"
 #include "magcal/units.hpp"
@@ -951,43 +951,21 @@ void expect_session_in_counts(DaemonProcess& daemon, const std::string& id) {
   expect_fit_in(daemon, "counts", 400, 600);
 }
 
-// A tty reached through a link, as the udev rule's /dev/magcal-bridge: swap() unplugs it and
-// plugs another in at the same path, as a device swapped on the rig.
-class LinkedTty {
- public:
-  explicit LinkedTty(std::string_view prefix) : dir_(prefix), link_(dir_.path() / "bridge") {
-    plug();
-  }
+// magcald on `tty`'s link, --format auto, reopening it within 0.2 s of a swap.
+DaemonConfig daemon_config(const LinkedTty& tty) {
+  DaemonConfig config;
+  config.args = {"--device", tty.path().string(), "--reconnect-max", "0.2"};
+  return config;
+}
 
-  PtyPair& pty() { return *pty_; }
-
-  // magcald on the link, --format auto, reopening it within 0.2 s of a swap.
-  DaemonConfig daemon_config() const {
-    DaemonConfig config;
-    config.args = {"--device", link_.string(), "--reconnect-max", "0.2"};
-    return config;
-  }
-
-  // The swap, as udev does it: the link goes with the tty, and comes back with the new one.
-  // Returns once `daemon` has seen the old one go and opened the new one.
-  void swap(const DaemonProcess& daemon) {
-    std::filesystem::remove(link_);
-    pty_->close_master();
-    ASSERT_TRUE(wait_until([&] { return !connected(daemon); }, 5s)) << daemon.log_text();
-    plug();
-    ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 5s)) << daemon.log_text();
-  }
-
- private:
-  void plug() {
-    pty_ = std::make_unique<PtyPair>();
-    std::filesystem::create_symlink(pty_->slave_path(), link_);
-  }
-
-  TempDir dir_;
-  std::filesystem::path link_;
-  std::unique_ptr<PtyPair> pty_;
-};
+// A device swapped on the rig: `tty` unplugged and another plugged in at the same path.
+// Returns once `daemon` has seen the old one go and opened the new one.
+void swap(LinkedTty& tty, const DaemonProcess& daemon) {
+  tty.unplug();
+  ASSERT_TRUE(wait_until([&] { return !connected(daemon); }, 5s)) << daemon.log_text();
+  tty.plug();
+  ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 5s)) << daemon.log_text();
+}
 
 // A QMC5883L bridge's simulator at its first range, sending as fast as it is asked.
 magcal::sim::SimOptions qmc5883l_bridge() {
@@ -1049,7 +1027,7 @@ TEST(DaemonUnits, ASessionStartedBeforeTheFirstLineTakesTheUnitOfItsSamples) {
 // and the counts of its samples.
 TEST(DaemonUnits, ADeviceSwappedAtTheSamePathIsNotTakenForTheOldOne) {
   LinkedTty tty("magcal-units-swap");
-  DaemonProcess daemon(tty.daemon_config());
+  DaemonProcess daemon(daemon_config(tty));
   start_healthy(daemon);
   ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 10s)) << daemon.log_text();
   Bridge bridge(qmc5883l_bridge());
@@ -1062,7 +1040,7 @@ TEST(DaemonUnits, ADeviceSwappedAtTheSamePathIsNotTakenForTheOldOne) {
   bridge.send(tty.pty(), 100);
   ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 100; }, 10s));
 
-  ASSERT_NO_FATAL_FAILURE(tty.swap(daemon));
+  ASSERT_NO_FATAL_FAILURE(swap(tty, daemon));
   json device = daemon.status()["device"];
   EXPECT_EQ(device["format"], "auto") << device.dump();    // detected anew
   EXPECT_EQ(device["chip"], "hmc5883l") << device.dump();  // --chip's: nothing names one yet
@@ -1095,7 +1073,7 @@ TEST(DaemonUnits, ADeviceSwappedAtTheSamePathIsNotTakenForTheOldOne) {
 TEST(DaemonUnits, AnotherChipPluggedInMidSessionStopsItWithItsOwnSamplesOnly) {
   LinkedTty tty("magcal-chip-swap");
   const TempDir state("magcal-chip-swap-state");
-  DaemonConfig config = tty.daemon_config();
+  DaemonConfig config = daemon_config(tty);
   config.state_dir = state.path();
   DaemonProcess daemon(config);
   start_healthy(daemon);
@@ -1118,7 +1096,7 @@ TEST(DaemonUnits, AnotherChipPluggedInMidSessionStopsItWithItsOwnSamplesOnly) {
   ASSERT_EQ(hmc_samples.body.rfind("# chip: hmc5883l\nx_uT,y_uT,z_uT\n", 0), 0u)
       << hmc_samples.body.substr(0, 40);
 
-  ASSERT_NO_FATAL_FAILURE(tty.swap(daemon));
+  ASSERT_NO_FATAL_FAILURE(swap(tty, daemon));
   magcal::sim::SimOptions qmc = qmc5883l_bridge();
   qmc.seed = 6;
   Bridge other(qmc);
