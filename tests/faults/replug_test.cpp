@@ -3,6 +3,7 @@
 // Every cycle must resume collection into the same session, and afterwards the daemon must hold
 // the same number of fds (exactly one pty: the current one) and about the same memory.
 #include "fault_support.hpp"
+#include "linked_tty.hpp"
 
 namespace magcal::faults {
 namespace {
@@ -24,11 +25,8 @@ constexpr double kAwayCpuLimitSeconds = 0.2;
 constexpr auto kStepBound = std::chrono::seconds(15);
 
 TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
-  TempDir dir("magcal-replug");
-  const fs::path link = dir.path() / "bridge";
-  auto pty = std::make_unique<PtyPair>();
-  fs::create_symlink(pty->slave_path(), link);
-  auto daemon = daemon_on(link.string(), {"--reconnect-max", "0.2"}, {}, rss_measuring_env());
+  LinkedTty tty("magcal-replug");
+  auto daemon = daemon_on(tty.path().string(), {"--reconnect-max", "0.2"}, {}, rss_measuring_env());
   const auto started = daemon->post("/start");
   ASSERT_EQ(started.status, 201) << started.body;
   const std::string id = started.json()["id"];
@@ -40,11 +38,7 @@ TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
   // `check_away`, also what the daemon does while the device is away: it names the error, keeps
   // answering HTTP and does not spin.
   auto cycle = [&](bool check_away = false) -> ::testing::AssertionResult {
-    // As udev on a remove event: the link goes with the tty. The link first: a retry through a
-    // link to the dead /dev/pts/N would open whichever pty gets that number next (another
-    // test's, in a parallel run).
-    fs::remove(link);
-    pty->close_master();
+    tty.unplug();
     if (!wait_until([&] { return !connected(*daemon); }, kStepBound))
       return ::testing::AssertionFailure() << "unplug not seen within 15 s";
     if (check_away) {
@@ -60,11 +54,10 @@ TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
       if (daemon->get("/health").status != 200)
         return ::testing::AssertionFailure() << "/health stopped answering while away";
     }
-    pty = std::make_unique<PtyPair>();
-    fs::create_symlink(pty->slave_path(), link);
+    tty.plug();
     if (!wait_until([&] { return connected(*daemon); }, kStepBound))
       return ::testing::AssertionFailure() << "replug not seen within 15 s";
-    bridge.send(*pty, kFramesPerCycle);
+    bridge.send(tty.pty(), kFramesPerCycle);
     expected += kFramesPerCycle;
     json status;
     const bool resumed = wait_until(
@@ -81,7 +74,7 @@ TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
     return ::testing::AssertionSuccess();
   };
 
-  bridge.send(*pty, kFramesPerCycle);
+  bridge.send(tty.pty(), kFramesPerCycle);
   expected += kFramesPerCycle;
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == expected; }, 5s));
   for (int i = 0; i < kWarmUpCycles; ++i) ASSERT_TRUE(cycle(i == 0)) << "warm-up cycle " << i;
@@ -103,7 +96,7 @@ TEST(Replug, HundredCyclesResumeTheSessionAndLeakNoFdsOrMemory) {
       << "the daemon's fd count changed over " << kCycles << " replugs";
   const auto ptys = open_ptys(*daemon);
   ASSERT_EQ(ptys.size(), 1u) << "the daemon holds old ptys open";
-  EXPECT_EQ(ptys[0], pty->slave_path());
+  EXPECT_EQ(ptys[0], tty.pty().slave_path());
   EXPECT_LT(rss_after_kb, rss_before_kb + kRssGrowthLimitKb);
   EXPECT_EQ(status["device"]["reconnects"], cycles_done);
   // Every frame sent arrived, once: the counters are cumulative over all connections.
