@@ -8,6 +8,7 @@
 #include <unistd.h>
 #include "daemon_harness.hpp"
 #include "help_text.hpp"
+#include "linked_tty.hpp"
 #include "markdown.hpp"
 #include "old_session_files.hpp"
 #include "temp_dir.hpp"
@@ -561,11 +562,9 @@ TEST(DeviceReader, ACommandAskedWhileUnpluggedEndsAtOnceAndIsNotWrittenToTheNext
   const TempDir dir("magcald-unit");
   SessionStore store(dir.path());
   store.load();
-  auto old_port = std::make_unique<magcal::testing::PtyPair>();
-  const fs::path link = dir.path() / "magcal-bridge";  // the udev rule's link
-  fs::create_symlink(old_port->slave_path(), link);
+  magcal::testing::LinkedTty tty("magcald-unit-link");  // the udev rule's link
   DeviceConfig config;
-  config.path = config.display_path = link.string();
+  config.path = config.display_path = tty.path().string();
   config.format = magcal::protocol::Format::binary;
   boost::asio::io_context io;
   DeviceReader device(io, config, store);
@@ -579,11 +578,9 @@ TEST(DeviceReader, ACommandAskedWhileUnpluggedEndsAtOnceAndIsNotWrittenToTheNext
         },
         std::chrono::seconds(20));
   };
-  old_port->close_master();
+  tty.unplug();
   ASSERT_TRUE(run_until([&] { return !device.status().connected; }));
-  magcal::testing::PtyPair new_port;
-  fs::remove(link);
-  fs::create_symlink(new_port.slave_path(), link);
+  tty.plug();
 
   auto asked = device.send_command(magcal::protocol::Command::self_test, {}, std::chrono::hours(1));
   ASSERT_TRUE(ready_now(asked)) << "a command asked while unplugged waits for the I/O thread";
@@ -591,7 +588,7 @@ TEST(DeviceReader, ACommandAskedWhileUnpluggedEndsAtOnceAndIsNotWrittenToTheNext
 
   ASSERT_TRUE(run_until([&] { return device.status().connected; }));
   io.poll();
-  const auto written = commands_written(new_port);
+  const auto written = commands_written(tty.pty());
   ASSERT_EQ(written.size(), 1u);
   EXPECT_EQ(written[0].command, MAGCAL_CMD_IDENTIFY);  // the connect's, not the self-test
   device.stop();
