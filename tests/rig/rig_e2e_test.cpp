@@ -25,6 +25,7 @@
 
 #include "daemon_harness.hpp"
 #include "help_text.hpp"
+#include "linked_tty.hpp"
 #include "process_run.hpp"
 #include "rig_limits.hpp"
 #include "sim_bridge.hpp"
@@ -1405,12 +1406,10 @@ TEST_F(Rig, MagcalRunSaysTheCoverageTheTimeoutStoppedAtAsTheFitSeesIt) {
 // The bridge unplugged mid-rotation: the run says so while it waits, in device.error's words,
 // says when it is back, and the summary says how long the rotation went without it.
 TEST_F(Rig, MagcalRunSaysAnUnpluggedDeviceAtOnceWaitsForItAndSaysHowLongItWasGone) {
-  const fs::path link = dir_.path() / "bridge";  // the udev rule's link, as a replug keeps it
-  auto pty = std::make_unique<PtyPair>();
-  fs::create_symlink(pty->slave_path(), link);
+  LinkedTty tty("magcal-rig-unplug");  // the udev rule's link, as a replug keeps it
   // No stale in this test: the bridge is silent between the test's writes.
   auto daemon =
-      rig_daemon(link.string(), config(), {},
+      rig_daemon(tty.path().string(), config(), {},
                  {"--format", "binary", "--reconnect-max", "0.2", "--stale-after", "600"});
   ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
   const pid_t pid = spawn(
@@ -1418,10 +1417,10 @@ TEST_F(Rig, MagcalRunSaysAnUnpluggedDeviceAtOnceWaitsForItAndSaysHowLongItWasGon
   std::vector<std::string> seen;
   ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
   Bridge bridge(61);
-  bridge.send(*pty, 100);
+  bridge.send(tty.pty(), 100);
   ASSERT_TRUE(
       wait_until([&] { return daemon->status()["session"].value("samples", 0) == 100; }, 30s));
-  pty->close_master();
+  tty.unplug();
   const fs::path err = dir_.path() / "stderr";
   const std::string gone = "rotation 1: the device is disconnected: ";
   ASSERT_TRUE(wait_until([&] { return read_text(err).find(gone) != std::string::npos; }, 30s))
@@ -1435,18 +1434,16 @@ TEST_F(Rig, MagcalRunSaysAnUnpluggedDeviceAtOnceWaitsForItAndSaysHowLongItWasGon
   EXPECT_NE(said.find("waiting for it until the timeout"), std::string::npos) << said;
   EXPECT_EQ(waitpid(pid, nullptr, WNOHANG), 0) << "the run gave up on the unplug: " << said;
 
-  PtyPair replugged;
-  fs::remove(link);
-  fs::create_symlink(replugged.slave_path(), link);
+  tty.plug();
   // One frame at a time until the run has seen the device back, then the rest of the rotation.
   ASSERT_TRUE(wait_until(
       [&] {
-        if (connected(*daemon)) bridge.send(replugged, 1);
+        if (connected(*daemon)) bridge.send(tty.pty(), 1);
         return read_text(err).find("rotation 1: the device is back after ") != std::string::npos;
       },
       30s))
       << read_text(err);
-  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, replugged, seen.back()))
+  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, tty.pty(), seen.back()))
       << daemon->status().dump();
   const RunResult r = finish(pid, dir_.path());
   EXPECT_EQ(r.exit_code, 0) << r.err;
