@@ -14,6 +14,7 @@
 #include "daemon_harness.hpp"
 #include "daemon_on.hpp"
 #include "help_text.hpp"
+#include "linked_tty.hpp"
 #include "magcal/sim/simulator.hpp"
 #include "process_run.hpp"
 #include "sim_bridge.hpp"
@@ -247,17 +248,16 @@ TEST(Daemon, SigtermMidSessionExitsCleanlyAndLosesNothing) {
 }
 
 TEST(Daemon, DeviceAbsentAtStartIsWaitedFor) {
-  TempDir dir("magcald-link");
-  const fs::path link = dir.path() / "bridge";
+  LinkedTty tty("magcald-link");
+  tty.unplug();  // not plugged in yet when magcald starts
   DaemonConfig config;
-  config.args = {"--device", link.string(), "--reconnect-max", "0.2"};
+  config.args = {"--device", tty.path().string(), "--reconnect-max", "0.2"};
   DaemonProcess daemon(config);
   start_healthy(daemon);
   EXPECT_FALSE(connected(daemon));
   EXPECT_NE(daemon.status()["device"]["error"].get<std::string>().find("No such file"),
             std::string::npos);
-  PtyPair pty;
-  fs::create_symlink(pty.slave_path(), link);
+  tty.plug();
   EXPECT_TRUE(wait_until([&] { return connected(daemon); }, 3s));
 }
 
