@@ -16,7 +16,7 @@ constexpr int kWarmUpCycles = 3;  // first allocations of the reconnect path hap
 // would be 100 of them. Under ASan its allocator's own bookkeeping grows too (measured +13 MB
 // over the cycles even without its quarantine); the exit's leak check covers that build.
 constexpr std::size_t kRssGrowthLimitKb = kUnderAsan ? 32768 : 2048;
-// While the device is away the daemon waits for it (inotify and a capped retry timer); 0.2 s
+// While the device is away the daemon waits for it (a capped retry timer); 0.2 s
 // of CPU in a 2 s window is far above that and far below a retry loop without a pause.
 constexpr auto kAwayWindow = std::chrono::seconds(2);
 constexpr double kAwayCpuLimitSeconds = 0.2;
