@@ -1068,33 +1068,56 @@ std::optional<FitRefusal> flat_refusal(const Eigen::Matrix3d& covariance, const 
   return std::nullopt;
 }
 
-// Without outlier rejection, samples that look flat only because a few far from the rest
-// dominate their spread (a 1e10 line makes a whole capture "a line"): OUTLIERS_DOMINATE when
-// the samples the robust start would keep pass the flatness checks, naming the first one set
-// aside, else nullopt (the flat refusal is true).
-std::optional<FitRefusal> dominated_by_far_samples(const SamplePasses& samples) {
+// The samples the robust start sets aside (`kept` holds the `kept_count` others), for a
+// refusal: how many, and the first one's number and value, so it can be found and removed.
+std::string far_samples_named(const SamplePasses& samples, const detail::Inliers& kept,
+                              std::size_t kept_count) {
+  std::optional<std::size_t> first;
+  Eigen::Vector3d value;
+  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
+    if (first || kept.contains(i, m)) return;
+    first = i;
+    value = m;
+  });
+  char text[96];
+  std::snprintf(text, sizeof text, "sample %zu, %.3g %.3g %.3g", *first + 1, value.x(), value.y(),
+                value.z());
+  const std::size_t far = samples.size() - kept_count;
+  return far == 1 ? "one sample far from the rest (" + std::string(text) + ")"
+                  : std::to_string(far) + " samples far from the rest (the first is " + text + ")";
+}
+
+// What makes the samples fail the input check without outlier rejection.
+enum class FarEffect {
+  flat,       // they look flat: a few far samples dominate the spread (a 1e10 line, "a line")
+  too_large,  // their scale is beyond kLargestMagnitude: a 1e32 line beside a capture in counts
+};
+
+// Without outlier rejection, samples that fail a check only because a few far from the rest
+// dominate them (`effect`): OUTLIERS_DOMINATE when the samples the robust start would keep
+// pass the range and flatness checks, naming the first one set aside, else nullopt (the
+// refusal of all samples is true).
+std::optional<FitRefusal> dominated_by_far_samples(const SamplePasses& samples, FarEffect effect) {
   Subsample subsample(samples.size());
   const auto [kept, s] = start_of(samples, sum_of(samples, &subsample), &subsample);
   if (!kept.trimmed || !in_range(s)) return std::nullopt;
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
   starting_moments(samples, kept, s, &covariance);
   if (!covariance.allFinite() || flat_refusal(covariance, "")) return std::nullopt;
-  std::optional<std::size_t> first;
-  for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
-    if (!first && !kept.kept.contains(i, m)) first = i;
-  });
-  const std::size_t far = samples.size() - kept.count;
-  const std::string which =
-      far == 1 ? "one sample far from the rest (sample " + std::to_string(*first + 1) + ")"
-               : std::to_string(far) + " samples far from the rest (the first is sample " +
-                     std::to_string(*first + 1) + ")";
+  const bool one = samples.size() - kept.count == 1;
+  const std::string others = "the other " + std::to_string(kept.count);
+  const std::string what =
+      effect == FarEffect::flat
+          ? std::string(one ? " dominates" : " dominate") +
+                " their spread: all samples seem to lie on a line or in a plane, " + others +
+                " do not"
+          : std::string(one ? " is" : " are") +
+                " too large to fit beside them (the fit takes values up to 1e30), " + others +
+                " are not";
   return FitRefusal{RefusalCode::outliers_dominate,
-                    which + (far == 1 ? " dominates" : " dominate") +
-                        " their spread: all samples seem to lie on a line or in a plane, the "
-                        "other " +
-                        std::to_string(kept.count) +
-                        " do not; drop --no-outlier-rejection or remove " +
-                        (far == 1 ? "it" : "them")};
+                    far_samples_named(samples, kept.kept, kept.count) + what +
+                        "; outlier rejection would drop " + (one ? "it" : "them") +
+                        ": drop --no-outlier-rejection or remove " + (one ? "it" : "them")};
 }
 
 // check_input, also handing out the scaling and the starting moments it computed along the
@@ -1118,10 +1141,17 @@ std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model 
     }
   }
   const auto [kept, s] = start_of(samples, total, picking);
-  if (!in_range(s)) return out_of_range(samples, kept.kept);
+  const auto refuse_range = [&, &kept = kept] {
+    if (!trim) {
+      if (auto dominated = dominated_by_far_samples(samples, FarEffect::too_large))
+        return *dominated;
+    }
+    return out_of_range(samples, kept.kept);
+  };
+  if (!in_range(s)) return refuse_range();
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
   StartingMoments moments = starting_moments(samples, kept, s, &covariance);
-  if (!covariance.allFinite()) return out_of_range(samples, kept.kept);
+  if (!covariance.allFinite()) return refuse_range();
   if (start != nullptr) *start = std::move(moments);
   const std::string all =
       kept.trimmed
@@ -1129,7 +1159,7 @@ std::optional<FitRefusal> check_input_scaled(const SamplePasses& samples, Model 
           : "all samples";
   auto flat = flat_refusal(covariance, all);
   if (flat && !trim) {
-    if (auto dominated = dominated_by_far_samples(samples)) return dominated;
+    if (auto dominated = dominated_by_far_samples(samples, FarEffect::flat)) return dominated;
   }
   return flat;
 }

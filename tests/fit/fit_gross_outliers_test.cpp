@@ -2,6 +2,7 @@
 // as it is without them: the robust start sets them aside before the first fit.
 #include <algorithm>
 #include <cstdint>
+#include <cstdio>
 #include <random>
 #include <string>
 #include <vector>
@@ -145,10 +146,12 @@ TEST(GrossOutliers, WithoutOutlierRejectionAGrossSampleIsNamedAsWhatMakesTheRest
   ASSERT_FALSE(outcome.ok());
   EXPECT_EQ(outcome.refusal->code, RefusalCode::outliers_dominate);
   const std::string said = "one sample far from the rest (sample " +
-                           std::to_string(samples.size()) + ") dominates their spread";
+                           std::to_string(samples.size()) +
+                           ", 1e+10 1e+10 1e+10) dominates their spread";
   EXPECT_NE(outcome.refusal->message.find(said), std::string::npos) << outcome.refusal->message;
   EXPECT_NE(outcome.refusal->message.find("the other " + std::to_string(samples.size() - 1) +
-                                          " do not; drop --no-outlier-rejection or remove it"),
+                                          " do not; outlier rejection would drop it: drop "
+                                          "--no-outlier-rejection or remove it"),
             std::string::npos)
       << outcome.refusal->message;
   EXPECT_EQ(outcome.refusal->message.find("all samples lie on a line"), std::string::npos)
@@ -161,9 +164,9 @@ TEST(GrossOutliers, WithoutOutlierRejectionAGrossSampleIsNamedAsWhatMakesTheRest
   const FitOutcome dominated = fit_calibration(three, options);
   ASSERT_FALSE(dominated.ok());
   EXPECT_EQ(dominated.refusal->code, RefusalCode::outliers_dominate);
-  EXPECT_NE(
-      dominated.refusal->message.find("3 samples far from the rest (the first is sample 101)"),
-      std::string::npos)
+  EXPECT_NE(dominated.refusal->message.find(
+                "3 samples far from the rest (the first is sample 101, 1e+10 -0 1e+10)"),
+            std::string::npos)
       << dominated.refusal->message;
 
   // Samples on a line are on a line with or without a far one: still DEGENERATE_GEOMETRY.
@@ -175,6 +178,49 @@ TEST(GrossOutliers, WithoutOutlierRejectionAGrossSampleIsNamedAsWhatMakesTheRest
   EXPECT_EQ(on_line.refusal->code, RefusalCode::degenerate_geometry);
   EXPECT_NE(on_line.refusal->message.find("all samples lie on a line"), std::string::npos)
       << on_line.refusal->message;
+}
+
+// A far sample beyond the magnitudes the fit takes (1e30) beside a capture: without outlier
+// rejection the refusal names it and says rejection would drop it, not that all samples want
+// smaller units, which 347 of 348 do not; with rejection it is set aside. The samples all that
+// large are refused as before, as out of range (fit_refusal_test).
+TEST(GrossOutliers, WithoutOutlierRejectionASampleTooLargeToFitIsNamed) {
+  FitOptions options;
+  options.reject_outliers = false;
+  for (const double huge : {1e32, 1e300}) {
+    SCOPED_TRACE(huge);
+    auto samples = testing::bazhin_capture();
+    samples.emplace_back(huge, huge, -huge);
+    EXPECT_TRUE(fit_calibration(samples, FitOptions{}).ok());
+    const FitOutcome outcome = fit_calibration(samples, options);
+    ASSERT_FALSE(outcome.ok());
+    EXPECT_EQ(outcome.refusal->code, RefusalCode::outliers_dominate) << outcome.refusal->message;
+    char value[64];
+    std::snprintf(value, sizeof value, "%.3g %.3g %.3g", huge, huge, -huge);
+    EXPECT_NE(outcome.refusal->message.find("one sample far from the rest (sample " +
+                                            std::to_string(samples.size()) + ", " + value +
+                                            ") is too large to fit"),
+              std::string::npos)
+        << outcome.refusal->message;
+    EXPECT_NE(outcome.refusal->message.find("outlier rejection would drop it"), std::string::npos)
+        << outcome.refusal->message;
+    EXPECT_EQ(outcome.refusal->message.find("smaller units"), std::string::npos)
+        << outcome.refusal->message;
+  }
+
+  // Two, the first named and both counted.
+  auto two = testing::bazhin_capture();
+  two.insert(two.begin() + 10, Eigen::Vector3d(1e32, 1, 1));
+  two.insert(two.begin() + 20, Eigen::Vector3d(1, 1e35, 1));
+  const FitOutcome both = fit_calibration(two, options);
+  ASSERT_FALSE(both.ok());
+  EXPECT_EQ(both.refusal->code, RefusalCode::outliers_dominate);
+  EXPECT_NE(both.refusal->message.find(
+                "2 samples far from the rest (the first is sample 11, 1e+32 1 1) are too large"),
+            std::string::npos)
+      << both.refusal->message;
+  EXPECT_NE(both.refusal->message.find("would drop them"), std::string::npos)
+      << both.refusal->message;
 }
 
 }  // namespace

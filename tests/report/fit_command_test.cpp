@@ -1167,11 +1167,36 @@ TEST_F(FitCommand, WithoutOutlierRejectionAFarSampleIsNamedAsTheReasonNotALine) 
     EXPECT_EQ(r.exit_status, 1) << r.err;
     EXPECT_EQ(json::parse(r.out)["error"]["code"], "OUTLIERS_DOMINATE") << r.out;
     EXPECT_NE(r.err.find("cannot calibrate (OUTLIERS_DOMINATE): one sample far from the rest "
-                         "(sample 348) dominates their spread"),
+                         "(sample 348, 1e+10 1e+10 1e+10) dominates their spread"),
               std::string::npos)
         << r.err;
-    EXPECT_NE(r.err.find("drop --no-outlier-rejection or remove it"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("outlier rejection would drop it: drop --no-outlier-rejection or remove "
+                         "it"),
+              std::string::npos)
+        << r.err;
     EXPECT_EQ(r.err.find("all samples lie on a line"), std::string::npos) << r.err;
+  }
+}
+
+// A sample beyond the magnitudes the fit takes (1e30) after the capture: without outlier
+// rejection the refusal names it, its value and that rejection would drop it, instead of
+// asking for smaller units for all 348; the same with the file read again per pass.
+TEST_F(FitCommand, WithoutOutlierRejectionASampleTooLargeToFitIsNamedWithItsValue) {
+  const fs::path path = write_file("huger.txt", slurp(kBazhin) + "1e32 1e32 1e32\n");
+  EXPECT_EQ(run({path.string()}).exit_status, 0);
+  for (const bool low_memory : {false, true}) {
+    SCOPED_TRACE(low_memory);
+    std::vector<std::string> args = {"--no-outlier-rejection", path.string()};
+    if (low_memory) args.insert(args.begin(), "--low-memory");
+    const RunResult r = run(args);
+    EXPECT_EQ(r.exit_status, 1) << r.err;
+    EXPECT_EQ(json::parse(r.out)["error"]["code"], "OUTLIERS_DOMINATE") << r.out;
+    EXPECT_NE(r.err.find("one sample far from the rest (sample 348, 1e+32 1e+32 1e+32) is too "
+                         "large to fit"),
+              std::string::npos)
+        << r.err;
+    EXPECT_NE(r.err.find("outlier rejection would drop it"), std::string::npos) << r.err;
+    EXPECT_EQ(r.err.find("smaller units"), std::string::npos) << r.err;
   }
 }
 
