@@ -80,7 +80,8 @@ struct FitCommandOptions {
   std::string prior;                   // path of an earlier result JSON, empty for none
   std::optional<protocol::Chip> chip;  // --chip: as the file's "# chip: C (configured)" line
   bool low_memory = false;  // read the file again for each pass of the fit instead of holding it
-  std::vector<std::string> shape_options;  // --model and --form as given: a prior decides both
+  // --model (other than auto) and --form as given: a prior decides both
+  std::vector<std::string> shape_options;
   bool help = false;
 };
 
@@ -119,7 +120,9 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
            const auto model = fit::parse_model(v);
            if (!model) throw std::invalid_argument("is not one of " + fit::model_names());
            o.fit.model = *model;
-           o.shape_options.push_back("--model");
+           // The last --model counts; auto is what a prior does anyway (the model chosen).
+           std::erase(o.shape_options, "--model");
+           if (*model != fit::Model::automatic) o.shape_options.push_back("--model");
          }},
         {{"form", "F", "symmetric: K adds no rotation", "symmetric or upper (upper-triangular K)"},
          [](O& o, V v) {
@@ -161,8 +164,8 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
         {{"prior", "R.json", "",
           "keep K from an earlier full or diagonal calibration (its result JSON) and fit only b "
           "and the field scale: a quick re-check from a small rotation; the result has the "
-          "prior's model and form (not with --model or --form); a prior the samples no longer "
-          "fit is reported (PRIOR_MISMATCH, poor)"},
+          "prior's model and form (not with --form, nor with a --model but auto); a prior the "
+          "samples no longer fit is reported (PRIOR_MISMATCH, poor)"},
          [](O& o, V v) {
            if (v.empty()) throw std::invalid_argument("is not a file name");
            o.prior = v;

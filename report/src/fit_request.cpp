@@ -70,8 +70,10 @@ FitRequest parse_fit_request(const json& body) {
     request.prior = string_of(body["prior"]);
     if (!request.prior)
       throw FitRequestError("prior must be a session id or \"latest\" (the newest fit)");
+    // "auto" asks for what a prior does anyway: the model chosen for the samples.
+    const bool model_decided = request.model && *request.model != fit::Model::automatic;
     for (const char* key : {"model", "form"})
-      if (given(body, key))
+      if (std::string(key) == "model" ? model_decided : given(body, key))
         throw FitRequestError(std::string(key) +
                               " does not apply with a prior: " + prior_keeps_shape_reason());
   }

@@ -717,7 +717,8 @@ TEST_F(FitCommand, APriorFromAResultJsonIsReadAndKeepsItsK) {
 }
 
 // The re-check's result has the prior's model (an export prints it), and the options a prior
-// decides, --model and --form, are a usage error saying why, not dropped with exit 0.
+// decides, --model and --form, are a usage error saying why, not dropped with exit 0. An
+// explicit --model auto, the default, lets the prior decide and gives the same result.
 TEST_F(FitCommand, APriorsResultHasItsModelAndRefusesTheOptionsItDecides) {
   for (const char* model : {"diagonal", "full"}) {
     const RunResult fitted = run({"--model", model, kBazhin});
@@ -726,12 +727,22 @@ TEST_F(FitCommand, APriorsResultHasItsModelAndRefusesTheOptionsItDecides) {
     const RunResult recheck = run({"--prior", prior.string(), kBazhin});
     ASSERT_EQ(recheck.exit_status, 0) << recheck.err;
     EXPECT_EQ(json::parse(recheck.out)["calibration"]["model"], model);
+    for (const std::vector<std::string>& automatic :
+         {std::vector<std::string>{"--model", "auto"}, {"--model", "full", "--model=auto"}}) {
+      std::vector<std::string> args = automatic;
+      args.insert(args.end(), {"--prior", prior.string(), kBazhin});
+      const RunResult spelled = run(args);
+      ASSERT_EQ(spelled.exit_status, 0) << spelled.err;
+      EXPECT_EQ(spelled.out, recheck.out);
+    }
   }
   const std::string prior = (dir_ / "diagonal.json").string();
   for (const std::vector<std::string>& options : {std::vector<std::string>{"--model", "offset"},
                                                   {"--form", "upper"},
-                                                  {"--model", "auto"},
-                                                  {"--form", "upper", "--model", "offset"}}) {
+                                                  {"--model", "full"},
+                                                  {"--model", "auto", "--model", "diagonal"},
+                                                  {"--form", "upper", "--model", "offset"},
+                                                  {"--form", "symmetric", "--model", "auto"}}) {
     std::vector<std::string> args = options;
     args.insert(args.end(), {"--prior", prior, kBazhin});
     const RunResult r = run(args);

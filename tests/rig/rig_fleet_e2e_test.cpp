@@ -517,7 +517,8 @@ TEST_F(Fleet, FitWithAPriorKeepsTheEarlierShapeAndReportsAPriorThatNoLongerFits)
 }
 
 // A fit with a prior keeps the prior's K, so its result has the prior's model; a model or a
-// form beside a prior would be dropped, so it is a 400 saying why.
+// form beside a prior would be dropped, so it is a 400 saying why. "auto", the default model,
+// lets the prior decide.
 TEST_F(Fleet, FitWithAPriorHasThePriorsModelAndRefusesAModelOrFormBesideIt) {
   auto d = daemon("sim:rate=500,seed=52");
   const std::string id = collect(*d, 3000);
@@ -527,14 +528,19 @@ TEST_F(Fleet, FitWithAPriorHasThePriorsModelAndRefusesAModelOrFormBesideIt) {
     ASSERT_EQ(checked.status, 200) << checked.body;
     EXPECT_EQ(checked.json()["calibration"]["model"], model) << checked.body;
     EXPECT_EQ(checked.json()["prior"]["session_id"], id);
+    // The newest fit is now the re-check, of the same model: its K is the prior again.
+    const auto automatic = d->post("/fit", json{{"prior", "latest"}, {"model", "auto"}}.dump());
+    ASSERT_EQ(automatic.status, 200) << automatic.body;
+    EXPECT_EQ(automatic.json()["calibration"]["model"], model) << automatic.body;
   }
   for (const json& extra : {json{{"model", "offset"}}, json{{"form", "upper"}},
-                            json{{"model", "full"}, {"form", "symmetric"}}}) {
+                            json{{"model", "full"}, {"form", "symmetric"}},
+                            json{{"model", "auto"}, {"form", "symmetric"}}}) {
     json body = extra;
     body["prior"] = "latest";
     const auto refused = d->post("/fit", body.dump());
     EXPECT_EQ(refused.status, 400) << refused.body;
-    const std::string key = extra.contains("model") ? "model" : "form";
+    const std::string key = extra.contains("model") && extra["model"] != "auto" ? "model" : "form";
     EXPECT_NE(refused.body.find(key + " does not apply with a prior: the prior's K is kept"),
               std::string::npos)
         << refused.body;

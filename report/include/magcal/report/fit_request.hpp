@@ -45,8 +45,8 @@ class FitRequestError : public std::invalid_argument {
 
 // The request of a /fit body: null is the empty request. Throws FitRequestError for a body that
 // is not an object, an unknown key (a typo must not silently mean the default), a bad value, or a
-// model or form beside a prior. The acceptance limits are read by acceptance.hpp, against the
-// config's.
+// model other than auto or a form beside a prior. The acceptance limits are read by acceptance.hpp,
+// against the config's.
 FitRequest parse_fit_request(const nlohmann::json& body);
 
 }  // namespace magcal::report
