@@ -13,6 +13,7 @@
 #include "magcal/input/sample_file.hpp"
 #include "plain_line.hpp"
 #include "sample_reader.hpp"
+#include "text_fields.hpp"
 
 namespace magcal::input::detail {
 
@@ -87,11 +88,7 @@ class LineStream {
   // The error path only: a line of this error holding control bytes (NUL, ...) is most likely
   // a binary bridge capture given as text, whose "is not a number" says nothing of what to do.
   SampleFileError with_binary_hint(const SampleFileError& error, std::string_view text) const {
-    const bool control = std::any_of(text.begin(), text.end(), [](char c) {
-      const auto byte = static_cast<unsigned char>(c);
-      return (byte < 0x20 && c != '\t' && c != '\r') || byte == 0x7f;
-    });
-    if (error.line() != line_number_ || !control) return error;
+    if (error.line() != line_number_ || !holds_control_bytes(text)) return error;
     return SampleFileError(error.line(),
                            std::string(error.what()) +
                                "; the line holds bytes that are not text: this looks like a "

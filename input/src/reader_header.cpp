@@ -49,6 +49,7 @@ void SampleFileReader::take_header(std::size_t line_number, std::string_view tex
   const std::vector<std::string> names = header_names(text, semicolon_separated_ ? ';' : ',');
   file_.header = names;
   header_line_ = line_number;
+  warnings_before_header_ = file_.warnings.size();
   if (options_.columns.empty()) {
     if (const auto columns = named_columns(names)) {
       file_.columns = *columns;
@@ -71,9 +72,11 @@ void SampleFileReader::take_header(std::size_t line_number, std::string_view tex
     }
     const auto found = std::find(names.begin(), names.end(), spec);
     if (found == names.end()) {
-      throw SampleFileError(line_number, "no column named " + in_quotes(spec) +
-                                             "; the header (line " + std::to_string(line_number) +
-                                             ") has: " + list_names(names));
+      // Said on the first data line (or at the end): a line of names before it would show
+      // this one to be a title, read past.
+      header_columns_problem_ = "no column named " + in_quotes(spec) + "; the header (line " +
+                                std::to_string(line_number) + ") has: " + list_names(names);
+      return;
     }
     file_.columns[i] = static_cast<std::size_t>(found - names.begin());
   }

@@ -145,7 +145,33 @@ bool SampleFileReader::read_past_non_data(std::string_view trimmed, std::string_
     ++file_.ignored_lines;
     return true;
   }
+  // Names again before any data: the line taken for the header was a title ("Logger v2; no
+  // numbers here"), and the header is the line of names the data follows. Control bytes are no
+  // names: a binary capture's line stays a bad data line.
+  if (before_data && file_.header && !motioncal_raw &&
+      std::none_of(fields_.begin(), fields_.end(), is_number_token) &&
+      !holds_control_bytes(written)) {
+    read_past_title(written, line_number);
+    return true;
+  }
   return false;
+}
+
+void SampleFileReader::read_past_title(std::string_view written, std::size_t line_number) {
+  ++file_.ignored_lines;
+  file_.header.reset();
+  file_.warnings.resize(warnings_before_header_);
+  header_line_ = 0;
+  header_columns_problem_.clear();
+  header_chose_columns_ = false;
+  columns_known_ = false;
+  file_.columns = {0, 1, 2};
+  if (!options_.columns.empty() && !needs_header_) resolve_indices();
+  // No data yet, so only the title can have made the file ';'-separated.
+  semicolon_separated_ = false;
+  semicolon_decided_line_ = 0;
+  state_ = ReaderState::expecting_first_line;
+  take_general_line(written, line_number);  // afresh, as the first line
 }
 
 bool SampleFileReader::read_past_first_line(std::string_view written, std::size_t line_number) {
@@ -194,6 +220,8 @@ bool SampleFileReader::check_decimal_commas(std::string_view trimmed, std::size_
 }
 
 bool SampleFileReader::choose_line_columns(std::size_t line_number, bool motioncal_raw) {
+  if (!header_columns_problem_.empty())
+    throw SampleFileError(header_line_, header_columns_problem_);
   if (!columns_known_ && motioncal_raw && options_.columns.empty()) {
     file_.columns = kMotionCalRawColumns;
     columns_known_ = true;
@@ -269,6 +297,8 @@ SampleFile SampleFileReader::finish() {
     throw SampleFileError(header_mismatch_line_,
                           header_mismatch_ + " (nor has any later line as many fields)");
   }
+  if (!header_columns_problem_.empty())
+    throw SampleFileError(header_line_, header_columns_problem_);
   if (needs_header_ && !file_.header && !json_keys_) {  // JSON lines name their keys
     throw SampleFileError(0, "--columns names columns but the file has no header line");
   }

@@ -110,6 +110,10 @@ class SampleFileReader {
   // The first line that is no comment nor banner: the header, a metadata pair, or the first data
   // line (then --columns names must have had a header).
   bool read_past_first_line(std::string_view written, std::size_t line_number);
+  // A line of names after the header, before any data: the header was a title, read past and
+  // counted; everything it decided (names, columns, ';') is undone and `written` is read again
+  // as the first line.
+  void read_past_title(std::string_view written, std::size_t line_number);
   // Decimal commas: on the first data line an error even with skip_bad; on a later one (among
   // decimal points) a malformed line. False when the line was skipped.
   bool check_decimal_commas(std::string_view trimmed, std::size_t line_number, bool motioncal_raw);
@@ -239,13 +243,15 @@ class SampleFileReader {
   std::vector<Eigen::Vector3d> chunk_;  // with a sink: samples not yet handed on
   SampleFile file_;
   ReaderState state_ = ReaderState::expecting_first_line;
-  bool needs_header_ = false;             // some column is given by name
-  bool columns_known_ = false;            // file_.columns holds the columns to read
-  bool header_chose_columns_ = false;     // the header's names picked file_.columns
-  std::size_t header_mismatch_line_ = 0;  // with skip_bad: the first line skipped for its width
-  std::string header_mismatch_;           // and why
-  std::size_t header_line_ = 0;           // the header's line number, when there is one
-  std::size_t chip_line_ = 0;             // the first "# chip:" line's number, when there is one
+  bool needs_header_ = false;               // some column is given by name
+  bool columns_known_ = false;              // file_.columns holds the columns to read
+  bool header_chose_columns_ = false;       // the header's names picked file_.columns
+  std::size_t header_mismatch_line_ = 0;    // with skip_bad: the first line skipped for its width
+  std::string header_mismatch_;             // and why
+  std::size_t header_line_ = 0;             // the header's line number, when there is one
+  std::string header_columns_problem_;      // a --columns name the header lacks, said at the data
+  std::size_t warnings_before_header_ = 0;  // file_.warnings before the header added any
+  std::size_t chip_line_ = 0;               // the first "# chip:" line's number, when there is one
   std::vector<std::string_view> fields_;
   std::optional<std::array<JsonPath, 3>> json_keys_;  // chosen on the first JSON object
   std::size_t json_keys_line_ = 0;                    // that object's line number

@@ -19,6 +19,16 @@ inline std::string_view trim(std::string_view text) {
   return text;
 }
 
+// True when `text` holds a control byte other than tab and CR (NUL, ESC, ...) or DEL: no line
+// of text, most likely a binary bridge capture read as text.
+inline bool holds_control_bytes(std::string_view text) {
+  for (const char c : text) {
+    const auto byte = static_cast<unsigned char>(c);
+    if ((byte < 0x20 && c != '\t' && c != '\r') || byte == 0x7f) return true;
+  }
+  return false;
+}
+
 // Text from a file, quoted for a message: control bytes (NUL, ESC, ...) and DEL written as
 // \xNN, so a message is neither cut at a NUL nor turned into a terminal escape sequence.
 std::string in_quotes(std::string_view text);

@@ -551,6 +551,27 @@ TEST(SampleFile, TheHeaderOrTheFirstDataLineDecidesThatAFileIsSemicolonSeparated
        3},
       {"a ';' metadata pair before ';' data", "Fs;50,00\n1,5;2,5;3,5\n", {{1.5, 2.5, 3.5}}, 1, 0},
       {"a comma header, ';' data", "mx,my,mz\n1,5;2,5;3,5\n", {{1.5, 2.5, 3.5}}, 0, 3},
+      // The header is the line of names the data follows: one before it is a title.
+      {"a title with ';' and no numbers before a comma CSV",
+       "Logger v2; no numbers here\nmx,my,mz\n-163,64,1\n-168,64,6\n",
+       {{-163, 64, 1}, {-168, 64, 6}},
+       1,
+       3},
+      {"a title with ';' and no numbers before comma data",
+       "Logger v2; no numbers\n1,2,3\n",
+       {{1, 2, 3}},
+       1,
+       0},
+      {"a title with ';' and no numbers before a ';' CSV",
+       "Logger v2; no numbers here\nmx;my;mz\n1,5;2,5;3,5\n",
+       {{1.5, 2.5, 3.5}},
+       1,
+       3},
+      {"two titles before a comma CSV",
+       "Logger v2\nSensor; HMC\nmx,my,mz\n1,2,3\n",
+       {{1, 2, 3}},
+       2,
+       3},
   };
   for (const DecideCase& row : cases) {
     SCOPED_TRACE(row.legend);
@@ -558,6 +579,28 @@ TEST(SampleFile, TheHeaderOrTheFirstDataLineDecidesThatAFileIsSemicolonSeparated
     EXPECT_EQ(file.samples, row.samples);
     EXPECT_EQ(file.ignored_lines, row.ignored_lines);
     EXPECT_EQ(file.header ? file.header->size() : 0U, row.header_names);
+  }
+}
+
+// The columns named by --columns are looked for in the header, the line of names the data
+// follows, not in a title before it; a name neither has is still an error naming the header.
+TEST(SampleFile, ColumnNamesAreLookedForInTheHeaderNotInATitleBeforeIt) {
+  const SampleFile file =
+      read("Logger v2; no numbers here\nt,mx,my,mz\n9,1,2,3\n", {"mx", "my", "mz"});
+  EXPECT_EQ(file.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}}));
+  EXPECT_EQ(file.ignored_lines, 1u);
+  ASSERT_TRUE(file.header);
+  EXPECT_EQ(file.header->size(), 4u);
+  for (const char* text : {"Logger v2; no numbers here\nt,mx,my\n9,1,2\n", "t,mx,my\n"}) {
+    SCOPED_TRACE(text);
+    try {
+      read(text, {"mx", "my", "mz"});
+      ADD_FAILURE() << "no error";
+    } catch (const SampleFileError& error) {
+      EXPECT_NE(std::string(error.what()).find("no column named 'mz'; the header (line "),
+                std::string::npos)
+          << error.what();
+    }
   }
 }
 

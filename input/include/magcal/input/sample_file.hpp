@@ -113,7 +113,9 @@ class SampleFileError : public std::runtime_error {
 //   first sample: a label of words closed by ':' and one or two numbers ("Max Value: 800.00 uT",
 //   "Driver Ver: 1", as Adafruit's sensor sketches print in setup), or a rule ("-----").
 //   After the first sample such lines are malformed.
-// - The header is the first such line none of whose fields is a number; its names are kept.
+// - The header is the line none of whose fields is a number that the data follows; its names
+//   are kept. An earlier such line ("Logger v2; no numbers here") is a title: read past,
+//   counted in ignored_lines, deciding no column and no ';'.
 //   Selecting columns by name requires it. A header with ',' (or ';' in a ';' file, or tab)
 //   between its names is split on that only, so names may hold blanks ("Mag X", "time stamp").
 //   When its names pick the fitted columns it must have as many names as the first data line
