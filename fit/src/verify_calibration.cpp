@@ -4,7 +4,10 @@
 
 #include <Eigen/LU>  // determinant()
 
+#include "inliers.hpp"
+#include "magcal/fit/sample_passes.hpp"
 #include "magcal/fit/verify.hpp"
+#include "sphere_internal.hpp"
 
 namespace magcal::fit {
 namespace {
@@ -46,13 +49,14 @@ VerificationOutcome verify_calibration(const std::vector<Eigen::Vector3d>& sampl
   if (samples.size() < 4)
     return refuse("TOO_FEW_SAMPLES",
                   "verification needs at least 4 samples, got " + std::to_string(samples.size()));
-  std::vector<Eigen::Vector3d> calibrated;
-  calibrated.reserve(samples.size());
   for (const Eigen::Vector3d& m : samples) {
     if (!m.allFinite()) return refuse("NON_FINITE_INPUT", "a sample is NaN or infinite");
-    calibrated.push_back(K * (m - b));
   }
-  const auto sphere = fit_sphere(calibrated);
+  // The sphere of K (m - b), each calibrated sample made as a pass reaches it: no calibrated
+  // copy of the samples (72 MB for 3,000,000) is held beside them.
+  const auto fitted = detail::fit_sphere_of(SampleVector(samples), detail::Inliers::all(), K, b);
+  const std::optional<SphereFit> sphere =
+      fitted ? std::optional<SphereFit>(fitted->sphere) : std::nullopt;
   if (!sphere || !sphere->center.allFinite() || !std::isfinite(sphere->radius) ||
       !std::isfinite(sphere->radius_std))
     return refuse("DEGENERATE_GEOMETRY",
@@ -62,15 +66,15 @@ VerificationOutcome verify_calibration(const std::vector<Eigen::Vector3d>& sampl
   v.sphere = *sphere;
   v.samples = samples.size();
   std::vector<double> magnitudes;
-  magnitudes.reserve(calibrated.size());
+  magnitudes.reserve(samples.size());
   double sum = 0, sum_sq = 0;
-  for (const Eigen::Vector3d& c : calibrated) {
-    const double r = c.norm() - target_field;
+  for (const Eigen::Vector3d& m : samples) {
+    const double r = (K * (m - b)).norm() - target_field;
     sum += r;
     sum_sq += r * r;
     magnitudes.push_back(std::abs(r));
   }
-  const double n = static_cast<double>(calibrated.size());
+  const double n = static_cast<double>(samples.size());
   v.residuals.mean = sum / n;
   v.residuals.rms = std::sqrt(sum_sq / n);
   std::sort(magnitudes.begin(), magnitudes.end());
