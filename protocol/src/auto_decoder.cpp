@@ -1,11 +1,14 @@
 // `auto`: finds out which format a stream carries by running every decoder on it until one
-// produces a sample, then hands the stream to that one alone.
+// produces a sample, or binary takes a CRC-valid frame, then hands the stream to that one alone.
 //
 // Detection is fed one byte at a time so the decision does not depend on how the stream was
 // chunked: the first decoder to produce a sample wins, ties going to binary (CRC-checked),
-// then motioncal (a fixed "Raw:" prefix), then ascii (the loosest). Text decoders reject any line
-// holding a non-text byte, and every binary frame holds two (the sync 0xA5 0x5A), so a binary
-// stream cannot be taken for text.
+// then motioncal (a fixed "Raw:" prefix), then ascii (the loosest). A frame that carries no
+// sample (a heartbeat: a bridge without its sensor; an overflow reading) decides binary as well,
+// as does an ack the caller took out (note_ack): a CRC is as good a proof as a sample, and such a
+// bridge would else stay undecided, its frames' bytes counted as text's bad lines. Text decoders
+// reject any line holding a non-text byte, and every binary frame holds two (the sync 0xA5
+// 0x5A), so a binary stream cannot be taken for text.
 #include <algorithm>
 #include <array>
 
@@ -29,10 +32,12 @@ class AutoDecoder final : public Decoder {
   void feed(const std::uint8_t* data, std::size_t size, std::vector<Sample>& out) override {
     std::size_t i = 0;
     for (; i < size && chosen_ == nullptr; ++i) {
+      const std::uint64_t frames_before = binary_frames();
       for (auto& candidate : candidates_) {
         scratch_.clear();
         candidate->feed(data + i, 1, scratch_);
-        if (!scratch_.empty() && chosen_ == nullptr) {
+        const bool frame = candidate == candidates_[0] && binary_frames() > frames_before;
+        if ((frame || !scratch_.empty()) && chosen_ == nullptr) {
           chosen_ = candidate.get();
           out.insert(out.end(), scratch_.begin(), scratch_.end());
         }
@@ -51,6 +56,10 @@ class AutoDecoder final : public Decoder {
     const DecoderCounters& lines = motioncal.bad_lines <= ascii.bad_lines ? motioncal : ascii;
     merged_.bad_lines = lines.bad_lines;
     merged_.lines_ignored = lines.lines_ignored;
+  }
+
+  void note_ack() override {
+    if (chosen_ == nullptr) chosen_ = candidates_[0].get();
   }
 
   const DecoderCounters& counters() const override {
@@ -77,6 +86,12 @@ class AutoDecoder final : public Decoder {
   }
 
  private:
+  // CRC-valid frames the binary candidate took: readings, overflow readings and heartbeats.
+  std::uint64_t binary_frames() const {
+    const DecoderCounters& binary = candidates_[0]->counters();
+    return binary.frames_ok + binary.overflow + binary.heartbeats;
+  }
+
   std::array<std::unique_ptr<Decoder>, 3> candidates_;  // in tie-break order
   Decoder* chosen_ = nullptr;
   std::vector<Sample> scratch_;

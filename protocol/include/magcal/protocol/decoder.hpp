@@ -180,6 +180,10 @@ class Decoder {
   virtual Format format() const = 0;
   // The bad lines to explain (text formats; binary frames have none).
   virtual BadLines bad_lines() const { return {}; }
+  // The caller took a CRC-valid ack (command.hpp's AckParser) out of the stream before feeding
+  // it: a binary bridge answered. `automatic`, still undecided, decides binary, as at a frame;
+  // the other decoders ignore it.
+  virtual void note_ack() {}
 };
 
 std::unique_ptr<Decoder> make_decoder(const DecoderOptions& options);
