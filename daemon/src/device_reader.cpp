@@ -188,6 +188,9 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
       ack_parser_.feed(buffer_.data(), bytes, acks_, sample_bytes_);
       if (!sample_bytes_.empty())
         decoder_->feed(sample_bytes_.data(), sample_bytes_.size(), samples_);
+      // An answer is a binary bridge's (auto, undecided: decides binary; a text sample of this
+      // read decided first).
+      if (!acks_.empty()) decoder_->note_ack();
       // Found binary in this read: what the parser holds may end a frame, and from the next
       // read on the decoder gets every byte.
       const auto held = ack_parser_.held();
@@ -212,7 +215,9 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
       current_counters_.bytes_in = ack_parser_.counters().bytes_in;
       detected_format_ = decoder_->format();
       if (!samples_.empty()) last_frame_at_ = now;
-      if (!samples_.empty()) {
+      // Lines are refused only in text: auto found binary (a bridge sending heartbeats, whose
+      // bytes were bad lines to the text decoders until then) ends it as a sample does.
+      if (!samples_.empty() || detected_format_ == protocol::Format::binary) {
         refused_ = {};
       } else if (after.bad_lines > before.bad_lines) {
         const protocol::BadLines bad = decoder_->bad_lines();

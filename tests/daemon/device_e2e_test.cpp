@@ -1307,4 +1307,57 @@ TEST(DeviceApi, ABinaryFrameEndingInTheSyncByteIsDecodedWithoutWaitingForMoreByt
   }
 }
 
+// A bridge whose sensor is missing sends only heartbeats (FORMAT.md): under --format auto, as
+// under binary, it is a binary bridge without its sensor, not a text device whose every line is
+// refused (a heartbeat's length byte 0x0A ends a line for the text decoders). It answers no
+// command, so only the heartbeats can decide.
+TEST(DeviceApi, ABridgeSendingOnlyHeartbeatsIsBinaryWithoutASensorUnderAuto) {
+  PtyPair pty;
+  std::atomic<bool> running{true};
+  std::thread heartbeats([&] {
+    for (std::uint16_t sequence = 0; running; ++sequence) {
+      std::vector<std::uint8_t> frame(MAGCAL_FRAME_SIZE);
+      magcal_heartbeat_encode(frame.data(), sequence);
+      if (!write_while(pty.master_fd(), frame, running)) return;
+      struct timespec pause = {0, 10'000'000};  // a bridge's pace, not a wait for anything
+      nanosleep(&pause, nullptr);
+    }
+  });
+  auto daemon =
+      start_daemon({"--device", pty.slave_path(), "--format", "auto", "--stale-after", "0.3"});
+  // Stale (no reading) and said so in the log: the point where every-line-refused would fire.
+  const bool said = wait_until(
+      [&] {
+        const std::string log = daemon->log_text();
+        return log.find(" is stale: ") != std::string::npos ||
+               log.find("every line refused") != std::string::npos;
+      },
+      20s);
+  const json status = daemon->status();
+  const std::string log = daemon->log_text();
+  running = false;
+  heartbeats.join();
+  ASSERT_TRUE(said) << log;
+  EXPECT_EQ(log.find("every line refused"), std::string::npos) << log;
+  EXPECT_NE(log.find("bridge connected, no sensor"), std::string::npos) << log;
+  EXPECT_EQ(status["device"]["format"], "binary") << status.dump();
+  EXPECT_EQ(status["device"]["sensor"], "none") << status.dump();
+  EXPECT_TRUE(status["device"]["error"].is_null()) << status.dump();
+  EXPECT_EQ(status["counters"]["bad_lines"], 0) << status.dump();
+  EXPECT_GT(status["counters"]["heartbeats"].get<int>(), 0) << status.dump();
+}
+
+// A bridge that answers identify and sends nothing else (its stream off): the answer, CRC-valid,
+// decides binary under auto.
+TEST(DeviceApi, AnIdentifyAnswerAloneDecidesBinaryUnderAuto) {
+  PtyPair pty;
+  auto daemon = start_daemon({"--device", pty.slave_path(), "--format", "auto"});
+  PlayedBridge bridge;
+  ASSERT_TRUE(serve_until_known(pty, *daemon, bridge));
+  const json status = daemon->status();
+  EXPECT_EQ(status["device"]["format"], "binary") << status.dump();
+  EXPECT_TRUE(status["device"]["commands_unavailable"].is_null()) << status.dump();
+  EXPECT_EQ(status["counters"]["frames_ok"], 0) << status.dump();
+}
+
 }  // namespace
