@@ -562,9 +562,10 @@ void DeviceReader::fail_pending(CommandResult::Outcome outcome) {
 }
 
 void DeviceReader::identify_on_connect(int attempt) {
-  // Text formats have no commands; `automatic` may still be a binary bridge.
-  if (config_.format != protocol::Format::binary && config_.format != protocol::Format::automatic)
-    return;
+  // Text formats have no commands; `automatic` may still be a binary bridge. The format is the
+  // decoder's, so once auto found text no more identify goes into a sketch's input.
+  const protocol::Format format = decoder_ ? decoder_->format() : config_.format;
+  if (format != protocol::Format::binary && format != protocol::Format::automatic) return;
   start_command(protocol::Command::identify, {}, kIdentifyTimeout, connection_,
                 [this, attempt](CommandResult result) {
                   if (result.outcome != CommandResult::Outcome::timeout) return;  // on_acks kept it

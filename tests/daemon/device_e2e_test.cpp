@@ -1360,4 +1360,47 @@ TEST(DeviceApi, AnIdentifyAnswerAloneDecidesBinaryUnderAuto) {
   EXPECT_EQ(status["counters"]["frames_ok"], 0) << status.dump();
 }
 
+// A text device under auto: identify is asked at connect (the device may be a binary bridge),
+// and never again once its lines said it sends text. Read from the device's side of the pty
+// until the daemon's own clock is past every identify the retries would have written (one a
+// second, five in all, from the connect).
+TEST(DeviceApi, NoIdentifyIsWrittenToADeviceOnceItIsKnownToSendText) {
+  PtyPair pty;
+  auto daemon = start_daemon({"--device", pty.slave_path(), "--format", "auto"});
+  std::vector<magcal::protocol::CommandFrame> commands;
+  ASSERT_TRUE(wait_for_command(pty, commands));
+  ASSERT_EQ(commands[0].command, MAGCAL_CMD_IDENTIFY);
+  for (int i = 1; i <= 5; ++i) pty.write(std::to_string(i) + ",2,3\n");
+  magcal::protocol::CommandParser parser;
+  std::vector<magcal::protocol::CommandFrame> later;
+  const auto read_commands = [&] {
+    struct pollfd ready {};
+    ready.fd = pty.master_fd();
+    ready.events = POLLIN;
+    while (::poll(&ready, 1, 0) == 1 && (ready.revents & POLLIN) != 0) {
+      std::uint8_t buffer[256];
+      const ssize_t n = ::read(pty.master_fd(), buffer, sizeof buffer);
+      if (n <= 0) return;
+      parser.feed(buffer, static_cast<std::size_t>(n), later);
+    }
+  };
+  ASSERT_TRUE(wait_until(
+      [&] {
+        read_commands();  // written before the text was known: not asserted on
+        return daemon->status()["device"]["format"] == "ascii";
+      },
+      20s));
+  later.clear();
+  ASSERT_TRUE(wait_until(
+      [&] {
+        read_commands();
+        const json age = daemon->status()["device"]["last_frame_age_s"];
+        return age.is_number() && age.get<double>() > 5.5;
+      },
+      30s));
+  read_commands();
+  EXPECT_TRUE(later.empty()) << later.size() << " commands written after text was detected";
+  EXPECT_EQ(daemon->get("/device").status, 501);
+}
+
 }  // namespace
