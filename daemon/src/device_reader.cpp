@@ -33,6 +33,9 @@ constexpr std::size_t kMaxPending = 16;
 // Commands past this wait here, in order, until an ack or a timeout makes room.
 constexpr std::size_t kBridgeRxBytes = MAGCAL_BRIDGE_RX_BUFFER - 1;
 static_assert(MAGCAL_COMMAND_MAX_SIZE <= kBridgeRxBytes);
+// Gain changes listed per connection, the newest kept: a bridge flapping its range for days
+// must not grow /device without bound.
+constexpr std::size_t kMaxGainChanges = 16;
 }  // namespace
 
 constexpr EnumName<SensorState> kSensorStateNames[] = {{SensorState::present, "present"},
@@ -267,6 +270,7 @@ void DeviceReader::disconnect(const std::string& reason) {
     // and its format is detected anew (the next connection's decoder starts from --format).
     identity_.reset();
     frame_chip_.reset();
+    gain_changes_.clear();
     detected_format_ = config_.format;
     commands_unanswered_ = false;
     base_counters_ = base_counters_ + current_counters_;
@@ -583,12 +587,15 @@ void DeviceReader::track_gain(const std::vector<protocol::Sample>& samples) {
       GainChange change;
       change.at_utc = utc_iso8601(std::chrono::system_clock::now());
       // This batch is not in the store yet: the first sample at the new gain is number i of it.
-      change.session_samples = store_.figures().session_samples + i;
+      // Between sessions the change is in none (the latest session's count would say it is).
+      const StoreFigures figures = store_.figures();
+      if (figures.collecting) change.session_samples = figures.session_samples + i;
       change.from = *last_gain_;
       change.to = *sample.gain_code;
       log::info("device " + config_.display_path + ": gain code " + std::to_string(change.from) +
                 " -> " + std::to_string(change.to) + " (samples converted by their own gain)");
       std::lock_guard lock(status_mutex_);
+      if (gain_changes_.size() == kMaxGainChanges) gain_changes_.erase(gain_changes_.begin());
       gain_changes_.push_back(change);
       if (identity_) identity_->gain_code = change.to;
     }

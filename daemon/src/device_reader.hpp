@@ -96,12 +96,14 @@ struct CommandResult {
   double round_trip_ms = 0;  // command written to ack decoded (answered only)
 };
 
-// A change of the frames' gain code while connected (a bridge reset, another tool): samples
-// are converted by each frame's own gain, and the change is recorded.
+// A change of the frames' gain code while connected (a bridge reset, another tool, /device/config):
+// samples are converted by each frame's own gain, and the change is recorded.
 struct GainChange {
   std::string at_utc;
-  std::uint64_t session_samples = 0;  // the session's sample count when it was seen
-  unsigned from = 0, to = 0;          // gain codes
+  // The collecting session's sample count when the first frame at the new gain came; nullopt
+  // while no session collects.
+  std::optional<std::uint64_t> session_samples;
+  unsigned from = 0, to = 0;  // gain codes
 };
 
 class DeviceReader {
@@ -145,6 +147,7 @@ class DeviceReader {
   std::optional<protocol::BridgeIdentity> identity() const;
   // True once identify went unanswered on this connection: a bridge without commands.
   bool commands_unanswered() const;
+  // This connection's gain changes, oldest first, the newest kept; none while disconnected.
   std::vector<GainChange> gain_changes() const;
   // The unit epoch now; nullopt while no connection is open.
   std::optional<UnitEpoch> unit_epoch() const;
@@ -247,7 +250,7 @@ class DeviceReader {
   std::uint64_t sensor_losses_ = 0;  // on this connection: how often sensor_ became none
   std::optional<protocol::BridgeIdentity> identity_;
   bool commands_unanswered_ = false;
-  std::vector<GainChange> gain_changes_;
+  std::vector<GainChange> gain_changes_;  // this connection's, at most kMaxGainChanges
 };
 
 }  // namespace magcal::daemon

@@ -394,7 +394,8 @@ Reply DeviceRoutes::device() {
   json changes = json::array();
   for (const GainChange& change : device_.gain_changes())
     changes.push_back({{"at", change.at_utc},
-                       {"session_samples", change.session_samples},
+                       {"session_samples",
+                        change.session_samples ? json(*change.session_samples) : json(nullptr)},
                        {"from", change.from},
                        {"to", change.to}});
   out["gain_changes"] = std::move(changes);

@@ -1403,4 +1403,73 @@ TEST(DeviceApi, NoIdentifyIsWrittenToADeviceOnceItIsKnownToSendText) {
   EXPECT_EQ(daemon->get("/device").status, 501);
 }
 
+// What a played bridge's /device says, the bridge answering from a thread of its own meanwhile.
+json device_reply(PtyPair& pty, const DaemonProcess& daemon, PlayedBridge& bridge,
+                  std::uint8_t gain_code) {
+  std::atomic<bool> serving{true};
+  std::thread answering([&] {
+    while (serving) bridge.serve(pty, gain_code, 10);
+  });
+  const auto reply = daemon.get("/device");
+  serving = false;
+  answering.join();
+  return reply.status == 200 ? reply.json() : json(reply.body);
+}
+
+// gain_changes is the connection's: a change between sessions is in no session (its
+// session_samples null, not the latest session's count), one while collecting names the
+// session's count, the list keeps the newest 16, and a replug starts it anew.
+TEST(DeviceApi, GainChangesAreTheConnectionsNewestAndNameASessionOnlyWhileOneCollects) {
+  TempDir dir;
+  const fs::path link = dir.path() / "bridge";
+  auto pty = std::make_unique<PtyPair>();
+  fs::create_symlink(pty->slave_path(), link);
+  auto daemon = start_daemon({"--device", link.string(), "--format", "binary"});
+  PlayedBridge bridge;
+  ASSERT_TRUE(serve_until_known(*pty, *daemon, bridge));
+  const auto frames_ok = [&](int n) {
+    return wait_until([&] { return daemon->status()["counters"]["frames_ok"] == n; }, 20s);
+  };
+  // Between sessions: gain 1, then 5 (as a /device/config would make it).
+  for (int i = 0; i < 3; ++i) bridge.frame(*pty, 1, 1090, 0, 0);
+  for (int i = 0; i < 3; ++i) bridge.frame(*pty, 5, 390, 0, 0);
+  ASSERT_TRUE(frames_ok(6));
+  // A session: 4 samples at gain 5, then gain 1.
+  ASSERT_EQ(daemon->post("/start", "{}").status, 201);
+  for (int i = 0; i < 4; ++i) bridge.frame(*pty, 5, 390, 0, 0);
+  for (int i = 0; i < 2; ++i) bridge.frame(*pty, 1, 1090, 0, 0);
+  ASSERT_TRUE(frames_ok(12));
+  json device = device_reply(*pty, *daemon, bridge, 1);
+  ASSERT_TRUE(device.is_object()) << device.dump();
+  ASSERT_EQ(device["gain_changes"].size(), 2u) << device.dump();
+  EXPECT_EQ(device["gain_changes"][0]["from"], 1);
+  EXPECT_EQ(device["gain_changes"][0]["to"], 5);
+  EXPECT_TRUE(device["gain_changes"][0]["session_samples"].is_null()) << device.dump();
+  EXPECT_EQ(device["gain_changes"][1]["from"], 5);
+  EXPECT_EQ(device["gain_changes"][1]["to"], 1);
+  EXPECT_EQ(device["gain_changes"][1]["session_samples"], 4) << device.dump();
+
+  // 20 more changes, every frame at the other gain: 22 in all, the newest 16 kept.
+  for (int i = 0; i < 20; ++i) bridge.frame(*pty, i % 2 == 0 ? 5 : 1, 0, 0, 0);
+  ASSERT_TRUE(frames_ok(32));
+  device = device_reply(*pty, *daemon, bridge, 1);
+  ASSERT_TRUE(device.is_object()) << device.dump();
+  ASSERT_EQ(device["gain_changes"].size(), 16u) << device.dump();
+  // The session held 6 samples before these: the last change came at its 26th (index 25).
+  EXPECT_EQ(device["gain_changes"][15]["session_samples"], 25) << device.dump();
+  EXPECT_EQ(device["gain_changes"][0]["session_samples"], 10) << device.dump();
+
+  // Replugged (another unit may be there): its list starts empty.
+  pty->close_master();
+  ASSERT_TRUE(wait_until([&] { return !connected(*daemon); }, 20s)) << daemon->log_text();
+  pty = std::make_unique<PtyPair>();
+  fs::remove(link);
+  fs::create_symlink(pty->slave_path(), link);
+  PlayedBridge replugged;
+  ASSERT_TRUE(serve_until_known(*pty, *daemon, replugged));
+  device = device_reply(*pty, *daemon, replugged, 1);
+  ASSERT_TRUE(device.is_object()) << device.dump();
+  EXPECT_TRUE(device["gain_changes"].empty()) << device.dump();
+}
+
 }  // namespace
