@@ -33,6 +33,9 @@ constexpr std::size_t kMaxPending = 16;
 // Commands past this wait here, in order, until an ack or a timeout makes room.
 constexpr std::size_t kBridgeRxBytes = MAGCAL_BRIDGE_RX_BUFFER - 1;
 static_assert(MAGCAL_COMMAND_MAX_SIZE <= kBridgeRxBytes);
+// Gain changes listed per connection, the newest kept: a bridge flapping its range for days
+// must not grow /device without bound.
+constexpr std::size_t kMaxGainChanges = 16;
 }  // namespace
 
 constexpr EnumName<SensorState> kSensorStateNames[] = {{SensorState::present, "present"},
@@ -188,6 +191,9 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
       ack_parser_.feed(buffer_.data(), bytes, acks_, sample_bytes_);
       if (!sample_bytes_.empty())
         decoder_->feed(sample_bytes_.data(), sample_bytes_.size(), samples_);
+      // An answer is a binary bridge's (auto, undecided: decides binary; a text sample of this
+      // read decided first).
+      if (!acks_.empty()) decoder_->note_ack();
       // Found binary in this read: what the parser holds may end a frame, and from the next
       // read on the decoder gets every byte.
       const auto held = ack_parser_.held();
@@ -212,7 +218,9 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
       current_counters_.bytes_in = ack_parser_.counters().bytes_in;
       detected_format_ = decoder_->format();
       if (!samples_.empty()) last_frame_at_ = now;
-      if (!samples_.empty()) {
+      // Lines are refused only in text: auto found binary (a bridge sending heartbeats, whose
+      // bytes were bad lines to the text decoders until then) ends it as a sample does.
+      if (!samples_.empty() || detected_format_ == protocol::Format::binary) {
         refused_ = {};
       } else if (after.bad_lines > before.bad_lines) {
         const protocol::BadLines bad = decoder_->bad_lines();
@@ -262,6 +270,7 @@ void DeviceReader::disconnect(const std::string& reason) {
     // and its format is detected anew (the next connection's decoder starts from --format).
     identity_.reset();
     frame_chip_.reset();
+    gain_changes_.clear();
     detected_format_ = config_.format;
     commands_unanswered_ = false;
     base_counters_ = base_counters_ + current_counters_;
@@ -557,9 +566,10 @@ void DeviceReader::fail_pending(CommandResult::Outcome outcome) {
 }
 
 void DeviceReader::identify_on_connect(int attempt) {
-  // Text formats have no commands; `automatic` may still be a binary bridge.
-  if (config_.format != protocol::Format::binary && config_.format != protocol::Format::automatic)
-    return;
+  // Text formats have no commands; `automatic` may still be a binary bridge. The format is the
+  // decoder's, so once auto found text no more identify goes into a sketch's input.
+  const protocol::Format format = decoder_ ? decoder_->format() : config_.format;
+  if (format != protocol::Format::binary && format != protocol::Format::automatic) return;
   start_command(protocol::Command::identify, {}, kIdentifyTimeout, connection_,
                 [this, attempt](CommandResult result) {
                   if (result.outcome != CommandResult::Outcome::timeout) return;  // on_acks kept it
@@ -577,12 +587,15 @@ void DeviceReader::track_gain(const std::vector<protocol::Sample>& samples) {
       GainChange change;
       change.at_utc = utc_iso8601(std::chrono::system_clock::now());
       // This batch is not in the store yet: the first sample at the new gain is number i of it.
-      change.session_samples = store_.figures().session_samples + i;
+      // Between sessions the change is in none (the latest session's count would say it is).
+      const StoreFigures figures = store_.figures();
+      if (figures.collecting) change.session_samples = figures.session_samples + i;
       change.from = *last_gain_;
       change.to = *sample.gain_code;
       log::info("device " + config_.display_path + ": gain code " + std::to_string(change.from) +
                 " -> " + std::to_string(change.to) + " (samples converted by their own gain)");
       std::lock_guard lock(status_mutex_);
+      if (gain_changes_.size() == kMaxGainChanges) gain_changes_.erase(gain_changes_.begin());
       gain_changes_.push_back(change);
       if (identity_) identity_->gain_code = change.to;
     }

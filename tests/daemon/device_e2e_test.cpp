@@ -1307,4 +1307,169 @@ TEST(DeviceApi, ABinaryFrameEndingInTheSyncByteIsDecodedWithoutWaitingForMoreByt
   }
 }
 
+// A bridge whose sensor is missing sends only heartbeats (FORMAT.md): under --format auto, as
+// under binary, it is a binary bridge without its sensor, not a text device whose every line is
+// refused (a heartbeat's length byte 0x0A ends a line for the text decoders). It answers no
+// command, so only the heartbeats can decide.
+TEST(DeviceApi, ABridgeSendingOnlyHeartbeatsIsBinaryWithoutASensorUnderAuto) {
+  PtyPair pty;
+  std::atomic<bool> running{true};
+  std::thread heartbeats([&] {
+    for (std::uint16_t sequence = 0; running; ++sequence) {
+      std::vector<std::uint8_t> frame(MAGCAL_FRAME_SIZE);
+      magcal_heartbeat_encode(frame.data(), sequence);
+      if (!write_while(pty.master_fd(), frame, running)) return;
+      struct timespec pause = {0, 10'000'000};  // a bridge's pace, not a wait for anything
+      nanosleep(&pause, nullptr);
+    }
+  });
+  auto daemon =
+      start_daemon({"--device", pty.slave_path(), "--format", "auto", "--stale-after", "0.3"});
+  // Stale (no reading) and said so in the log: the point where every-line-refused would fire.
+  const bool said = wait_until(
+      [&] {
+        const std::string log = daemon->log_text();
+        return log.find(" is stale: ") != std::string::npos ||
+               log.find("every line refused") != std::string::npos;
+      },
+      20s);
+  const json status = daemon->status();
+  const std::string log = daemon->log_text();
+  running = false;
+  heartbeats.join();
+  ASSERT_TRUE(said) << log;
+  EXPECT_EQ(log.find("every line refused"), std::string::npos) << log;
+  EXPECT_NE(log.find("bridge connected, no sensor"), std::string::npos) << log;
+  EXPECT_EQ(status["device"]["format"], "binary") << status.dump();
+  EXPECT_EQ(status["device"]["sensor"], "none") << status.dump();
+  EXPECT_TRUE(status["device"]["error"].is_null()) << status.dump();
+  EXPECT_EQ(status["counters"]["bad_lines"], 0) << status.dump();
+  EXPECT_GT(status["counters"]["heartbeats"].get<int>(), 0) << status.dump();
+}
+
+// A bridge that answers identify and sends nothing else (its stream off): the answer, CRC-valid,
+// decides binary under auto.
+TEST(DeviceApi, AnIdentifyAnswerAloneDecidesBinaryUnderAuto) {
+  PtyPair pty;
+  auto daemon = start_daemon({"--device", pty.slave_path(), "--format", "auto"});
+  PlayedBridge bridge;
+  ASSERT_TRUE(serve_until_known(pty, *daemon, bridge));
+  const json status = daemon->status();
+  EXPECT_EQ(status["device"]["format"], "binary") << status.dump();
+  EXPECT_TRUE(status["device"]["commands_unavailable"].is_null()) << status.dump();
+  EXPECT_EQ(status["counters"]["frames_ok"], 0) << status.dump();
+}
+
+// A text device under auto: identify is asked at connect (the device may be a binary bridge),
+// and never again once its lines said it sends text. Read from the device's side of the pty
+// until the daemon's own clock is past every identify the retries would have written (one a
+// second, five in all, from the connect).
+TEST(DeviceApi, NoIdentifyIsWrittenToADeviceOnceItIsKnownToSendText) {
+  PtyPair pty;
+  auto daemon = start_daemon({"--device", pty.slave_path(), "--format", "auto"});
+  std::vector<magcal::protocol::CommandFrame> commands;
+  ASSERT_TRUE(wait_for_command(pty, commands));
+  ASSERT_EQ(commands[0].command, MAGCAL_CMD_IDENTIFY);
+  for (int i = 1; i <= 5; ++i) pty.write(std::to_string(i) + ",2,3\n");
+  magcal::protocol::CommandParser parser;
+  std::vector<magcal::protocol::CommandFrame> later;
+  const auto read_commands = [&] {
+    struct pollfd ready {};
+    ready.fd = pty.master_fd();
+    ready.events = POLLIN;
+    while (::poll(&ready, 1, 0) == 1 && (ready.revents & POLLIN) != 0) {
+      std::uint8_t buffer[256];
+      const ssize_t n = ::read(pty.master_fd(), buffer, sizeof buffer);
+      if (n <= 0) return;
+      parser.feed(buffer, static_cast<std::size_t>(n), later);
+    }
+  };
+  ASSERT_TRUE(wait_until(
+      [&] {
+        read_commands();  // written before the text was known: not asserted on
+        return daemon->status()["device"]["format"] == "ascii";
+      },
+      20s));
+  later.clear();
+  ASSERT_TRUE(wait_until(
+      [&] {
+        read_commands();
+        const json age = daemon->status()["device"]["last_frame_age_s"];
+        return age.is_number() && age.get<double>() > 5.5;
+      },
+      30s));
+  read_commands();
+  EXPECT_TRUE(later.empty()) << later.size() << " commands written after text was detected";
+  EXPECT_EQ(daemon->get("/device").status, 501);
+}
+
+// What a played bridge's /device says, the bridge answering from a thread of its own meanwhile.
+json device_reply(PtyPair& pty, const DaemonProcess& daemon, PlayedBridge& bridge,
+                  std::uint8_t gain_code) {
+  std::atomic<bool> serving{true};
+  std::thread answering([&] {
+    while (serving) bridge.serve(pty, gain_code, 10);
+  });
+  const auto reply = daemon.get("/device");
+  serving = false;
+  answering.join();
+  return reply.status == 200 ? reply.json() : json(reply.body);
+}
+
+// gain_changes is the connection's: a change between sessions is in no session (its
+// session_samples null, not the latest session's count), one while collecting names the
+// session's count, the list keeps the newest 16, and a replug starts it anew.
+TEST(DeviceApi, GainChangesAreTheConnectionsNewestAndNameASessionOnlyWhileOneCollects) {
+  TempDir dir;
+  const fs::path link = dir.path() / "bridge";
+  auto pty = std::make_unique<PtyPair>();
+  fs::create_symlink(pty->slave_path(), link);
+  auto daemon = start_daemon({"--device", link.string(), "--format", "binary"});
+  PlayedBridge bridge;
+  ASSERT_TRUE(serve_until_known(*pty, *daemon, bridge));
+  const auto frames_ok = [&](int n) {
+    return wait_until([&] { return daemon->status()["counters"]["frames_ok"] == n; }, 20s);
+  };
+  // Between sessions: gain 1, then 5 (as a /device/config would make it).
+  for (int i = 0; i < 3; ++i) bridge.frame(*pty, 1, 1090, 0, 0);
+  for (int i = 0; i < 3; ++i) bridge.frame(*pty, 5, 390, 0, 0);
+  ASSERT_TRUE(frames_ok(6));
+  // A session: 4 samples at gain 5, then gain 1.
+  ASSERT_EQ(daemon->post("/start", "{}").status, 201);
+  for (int i = 0; i < 4; ++i) bridge.frame(*pty, 5, 390, 0, 0);
+  for (int i = 0; i < 2; ++i) bridge.frame(*pty, 1, 1090, 0, 0);
+  ASSERT_TRUE(frames_ok(12));
+  json device = device_reply(*pty, *daemon, bridge, 1);
+  ASSERT_TRUE(device.is_object()) << device.dump();
+  ASSERT_EQ(device["gain_changes"].size(), 2u) << device.dump();
+  EXPECT_EQ(device["gain_changes"][0]["from"], 1);
+  EXPECT_EQ(device["gain_changes"][0]["to"], 5);
+  EXPECT_TRUE(device["gain_changes"][0]["session_samples"].is_null()) << device.dump();
+  EXPECT_EQ(device["gain_changes"][1]["from"], 5);
+  EXPECT_EQ(device["gain_changes"][1]["to"], 1);
+  EXPECT_EQ(device["gain_changes"][1]["session_samples"], 4) << device.dump();
+
+  // 20 more changes, every frame at the other gain: 22 in all, the newest 16 kept.
+  for (int i = 0; i < 20; ++i) bridge.frame(*pty, i % 2 == 0 ? 5 : 1, 0, 0, 0);
+  ASSERT_TRUE(frames_ok(32));
+  device = device_reply(*pty, *daemon, bridge, 1);
+  ASSERT_TRUE(device.is_object()) << device.dump();
+  ASSERT_EQ(device["gain_changes"].size(), 16u) << device.dump();
+  // The session held 6 samples before these: the last change came at its 26th (index 25).
+  EXPECT_EQ(device["gain_changes"][15]["session_samples"], 25) << device.dump();
+  EXPECT_EQ(device["gain_changes"][0]["session_samples"], 10) << device.dump();
+
+  // Replugged (another unit may be there): its list starts empty.
+  pty->close_master();
+  ASSERT_TRUE(wait_until([&] { return !connected(*daemon); }, 20s)) << daemon->log_text();
+  pty = std::make_unique<PtyPair>();
+  fs::remove(link);
+  fs::create_symlink(pty->slave_path(), link);
+  PlayedBridge replugged;
+  ASSERT_TRUE(serve_until_known(*pty, *daemon, replugged));
+  device = device_reply(*pty, *daemon, replugged, 1);
+  ASSERT_TRUE(device.is_object()) << device.dump();
+  EXPECT_TRUE(device["gain_changes"].empty()) << device.dump();
+}
+
 }  // namespace
