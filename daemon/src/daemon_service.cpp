@@ -413,7 +413,8 @@ json DaemonService::status() {
       {"counters", counters},
       {"storage", std::move(store["storage"])},
       {"latest_result", std::move(store["latest_result"])},
-      {"live_fit", live_fit_ != nullptr ? live_fit_->status_json() : json(nullptr)},
+      // From the store's snapshot: session.coverage and live_fit.coverage are read together.
+      {"live_fit", std::move(store["live_fit"])},
       {"auth_required", auth_required_},
   };
 }

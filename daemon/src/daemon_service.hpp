@@ -15,7 +15,6 @@
 #include "device_reader.hpp"
 #include "device_routes.hpp"
 
-#include "live_fit.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/verification.hpp"
@@ -65,9 +64,6 @@ class DaemonService final : public web::Service {
   // The fleet hook handed each stored fit and verification (ResultHook::configured says whether
   // one runs); call before the server starts. The hook must outlive the service.
   void set_result_hook(ResultHook* hook) { hook_ = hook; }
-  // The live fit /status reports as "live_fit"; call before the server starts. Must outlive
-  // the service.
-  void set_live_fit(LiveFit* live_fit) { live_fit_ = live_fit; }
 
  private:
   // The current session's rows [from, …) as /samples sends them; `path` names the route in the
@@ -119,7 +115,6 @@ class DaemonService final : public web::Service {
   mutable std::mutex acceptance_mutex_;
   report::AcceptanceLimits acceptance_;  // under acceptance_mutex_
   ResultHook* hook_ = nullptr;
-  LiveFit* live_fit_ = nullptr;
   // Judged fits and verifications since start-up, by outcome (/metrics).
   std::atomic<std::uint64_t> acceptance_passed_{0};
   std::atomic<std::uint64_t> acceptance_failed_{0};

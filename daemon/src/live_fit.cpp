@@ -22,24 +22,17 @@ LiveFit::~LiveFit() {
   thread_.join();
 }
 
-nlohmann::json LiveFit::status_json() {
-  std::lock_guard lock(mutex_);
-  return latest_;
-}
-
 void LiveFit::run() {
   std::unique_lock lock(mutex_);
   while (!wake_.wait_for(lock, period_, [this] { return stopping_; })) {
     lock.unlock();
-    nlohmann::json fitted;
     try {
-      fitted = fit_once();
+      fit_once();
     } catch (const std::exception& error) {
       // A live fit is advice: a failure is logged and the next period tries again.
       log::warning(std::string("live fit failed: ") + error.what());
     }
     lock.lock();
-    if (!fitted.is_null()) latest_ = std::move(fitted);
   }
 }
 
@@ -56,12 +49,12 @@ nlohmann::json check_json(const fit::QualityCheck& check) {
 
 }  // namespace
 
-nlohmann::json LiveFit::fit_once() {
-  if (store_.state() != SessionState::collecting) return nullptr;
+void LiveFit::fit_once() {
+  if (store_.state() != SessionState::collecting) return;
   auto snapshot = store_.snapshot();
-  if (!snapshot || snapshot->samples.size() < kMinSamples) return nullptr;
+  if (!snapshot || snapshot->samples.size() < kMinSamples) return;
   if (snapshot->session_id == fitted_session_ && snapshot->samples.size() == fitted_samples_)
-    return nullptr;  // nothing new since the last fit
+    return;  // nothing new since the last fit
   fitted_session_ = snapshot->session_id;
   fitted_samples_ = snapshot->samples.size();
 
@@ -80,12 +73,10 @@ nlohmann::json LiveFit::fit_once() {
     live["refusal"] = {{"code", fit::to_string(outcome.refusal->code)},
                        {"message", outcome.refusal->message}};
     live["ready_to_stop"] = false;
-    return live;
+    store_.publish_live_fit(snapshot->session_id, std::move(live), nullptr);
+    return;
   }
   const fit::FitResult& r = *outcome.result;
-  // The session counts coverage as this fit does from now on (fit::coverage_region).
-  store_.adopt_live_coverage(snapshot->session_id, r.coverage.hit, r.K, r.b,
-                             snapshot->samples.size());
   // The result JSON's writer checks every number (never a NaN out); take its parts from it.
   report::ResultContext context;
   context.units = options.units;
@@ -101,7 +92,9 @@ nlohmann::json LiveFit::fit_once() {
   live["samples_used"] = r.samples_used;
   // Ready when every rule passes: the coverage and the quality a final fit would call good.
   live["ready_to_stop"] = r.verdict == fit::Verdict::good;
-  return live;
+  // Its coverage becomes the session's in the same step (a session stopped meanwhile keeps the
+  // figure it stopped on).
+  store_.publish_live_fit(snapshot->session_id, std::move(live), &r.coverage.hit);
 }
 
 }  // namespace magcal::daemon

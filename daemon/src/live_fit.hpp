@@ -1,6 +1,7 @@
 // LiveFit: while a session collects, a fit of a snapshot of its samples at most every period
 // (2 s by default), on a thread of its own so neither the serial I/O thread nor an HTTP worker
-// waits for it. /status (and so /events) carries the latest one as "live_fit", so the page shows
+// waits for it. It publishes each into the store (SessionStore::publish_live_fit), whose /status
+// snapshot (and so /events) carries the latest one as "live_fit", so the page shows
 // the calibrated cloud, b, the field, σ and every quality figure beside its limit while the
 // operator is still turning the device, and says when it is ready to stop.
 #pragma once
@@ -29,13 +30,10 @@ class LiveFit {
   LiveFit(const LiveFit&) = delete;
   LiveFit& operator=(const LiveFit&) = delete;
 
-  // The latest live fit (web/API.md, "live_fit"), null before the first one. Thread-safe.
-  nlohmann::json status_json();
-
  private:
   void run();
-  // One fit of the collecting session's snapshot; null when there is nothing new to fit.
-  nlohmann::json fit_once();
+  // One fit of the collecting session's snapshot, published; nothing when there is nothing new.
+  void fit_once();
 
   SessionStore& store_;
   const DeviceReader& device_;
@@ -43,7 +41,6 @@ class LiveFit {
   std::mutex mutex_;
   std::condition_variable wake_;
   bool stopping_ = false;
-  nlohmann::json latest_;  // guarded by mutex_
   std::string fitted_session_;
   std::size_t fitted_samples_ = 0;  // samples of the last fit (only its thread touches these)
   std::thread thread_;              // last: started once everything above is ready

@@ -412,13 +412,12 @@ int run(const Options& options, const std::vector<std::string>& args) {
   // Declared before the service, so it outlives it; there without a hook too, since a reload
   // may configure one.
   ResultHook hook(options.on_result, options.on_result_timeout, options.state_dir);
-  LiveFit live_fit(store, device);  // declared before the service, so it outlives it
+  LiveFit live_fit(store, device);  // publishes into the store, which /status reads
   DaemonService service(store, device, token.has_value());
   DeviceRoutes device_routes(device, store, options.state_dir);
   if (sim) device_routes.set_simulator_rate([&sim] { return sim->rate_hz(); });
   service.set_device_routes(&device_routes);
   service.set_acceptance(options.acceptance);
-  service.set_live_fit(&live_fit);
   service.set_result_hook(&hook);
   std::optional<magcal::web::HttpServer> server;
   if (auto failed = bind_http(server, service, options, token)) return *failed;

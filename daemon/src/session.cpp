@@ -20,8 +20,6 @@ constexpr std::size_t kCenterFitSamples = 2000;
 // Re-classify every sample when the center moved more than this share of the radius; otherwise
 // only new samples are classified.
 constexpr double kCenterMoveFraction = 0.01;
-// Window of the live rate estimate.
-constexpr auto kRateWindow = std::chrono::seconds(2);
 
 template <class T>
 std::optional<T> optional_field(const json& object, const char* key) {
@@ -132,26 +130,30 @@ std::optional<StopReason> Session::tick(Clock::time_point now) {
   if (duration_reached(now)) return StopReason::duration;
   refresh_coverage();
   if (auto_stop_coverage && coverage_fraction() >= *auto_stop_coverage) return StopReason::coverage;
-  rate_window.emplace_back(now, sample_count);
-  while (rate_window.size() > 2 && now - rate_window.front().first > kRateWindow)
-    rate_window.pop_front();
-  const auto& [then, count_then] = rate_window.front();
-  const double span = std::chrono::duration<double>(now - then).count();
-  if (span >= 0.4) {
-    rate_hz = static_cast<double>(sample_count - count_then) / span;
-  } else {
-    const double elapsed = std::chrono::duration<double>(now - started_steady).count();
-    if (elapsed > 0) rate_hz = static_cast<double>(sample_count) / elapsed;
-  }
   return std::nullopt;
 }
 
-void Session::stop(StopReason reason, SystemClock::time_point when, Clock::time_point now) {
+void Session::arrived(Clock::time_point now) {
+  // The steady clock's arrival on the system clock, from the start's pair of readings: a clock
+  // step while collecting does not bend the rate.
+  const SystemClock::time_point at =
+      started_at + std::chrono::duration_cast<SystemClock::duration>(now - started_steady);
+  if (!first_sample_at) first_sample_at = at;
+  last_sample_at = std::max(at, *first_sample_at);
+  update_rate();
+}
+
+void Session::update_rate() {
+  rate_hz = 0;
+  if (!first_sample_at || !last_sample_at || sample_count < 2) return;
+  const double span = std::chrono::duration<double>(*last_sample_at - *first_sample_at).count();
+  if (span > 0) rate_hz = static_cast<double>(sample_count - 1) / span;
+}
+
+void Session::stop(StopReason reason, SystemClock::time_point when, Clock::time_point) {
   collecting = false;
   stopped_at = when;
   stop_reason = reason;
-  const double elapsed = std::chrono::duration<double>(now - started_steady).count();
-  if (elapsed > 0) rate_hz = static_cast<double>(sample_count) / elapsed;
   refresh_coverage();
 }
 
@@ -161,7 +163,8 @@ void Session::refresh_coverage() {
   // Refit the center when the sample count grew by 10 % (at least 50): early on that is often,
   // later rarely, and a session of an hour costs a handful of fits per minute.
   const std::size_t refit_step = std::max<std::size_t>(50, center_fitted_for / 10);
-  if (!coverage_from_fit && (!center || count >= center_fitted_for + refit_step)) {
+  if (coverage_source != CoverageSource::estimate) return;
+  if (!center || count >= center_fitted_for + refit_step) {
     center_fitted_for = count;
     const std::size_t stride = std::max<std::size_t>(1, count / kCenterFitSamples);
     std::vector<Eigen::Vector3d> subset;
@@ -180,7 +183,8 @@ void Session::refresh_coverage() {
   }
   if (!center) return;
   for (; classified < count; ++classified) {
-    const int region = fit::coverage_region(samples[classified], coverage_K, *center);
+    const int region =
+        fit::coverage_region(samples[classified], Eigen::Matrix3d::Identity(), *center);
     if (region < 0 || region >= static_cast<int>(hit.size())) continue;
     const auto index = static_cast<std::size_t>(region);
     if (!hit[index]) {
@@ -190,64 +194,21 @@ void Session::refresh_coverage() {
   }
 }
 
-void Session::adopt_fit_coverage(const std::vector<bool>& fit_hit, const Eigen::Matrix3d& K,
-                                 const Eigen::Vector3d& b, std::size_t samples_fitted) {
-  if (fit_hit.size() != hit.size() || !K.allFinite() || !b.allFinite()) return;
+void Session::adopt_fit_coverage(const std::vector<bool>& fit_hit) {
+  if (fit_hit.size() != hit.size()) return;
   hit = fit_hit;
   regions_hit = static_cast<int>(std::count(hit.begin(), hit.end(), true));
-  coverage_K = K;
-  center = b;
-  coverage_from_fit = true;
-  classified = std::min(samples_fitted, samples.size());
-  refresh_coverage();  // the samples that came after the fit's snapshot
+  coverage_source = CoverageSource::live_fit;
 }
 
 bool Session::adopt_result_coverage(const json& fitted) {
   if (!fitted.is_object() || !fitted.contains("coverage") || !fitted["coverage"].is_object())
     return false;
-  const json& coverage = fitted["coverage"];
   std::vector<bool> result_hit(hit.size());
-  if (!read_hit_text(string_field(coverage, "hit"), result_hit)) return false;
-  // Its K and b classify later samples (a fit while collecting) only when they are in the
-  // samples' unit; otherwise the calibration the session had stays.
-  Eigen::Matrix3d K = coverage_K;
-  Eigen::Vector3d b = center.value_or(Eigen::Vector3d::Zero());
-  bool calibrated = coverage_from_fit;
-  const json* calibration = fitted.contains("calibration") ? &fitted["calibration"] : nullptr;
-  if (calibration != nullptr && fitted.contains("units") && fitted["units"] == units &&
-      calibration->is_object() && calibration->contains("K") && calibration->contains("b")) {
-    try {
-      Eigen::Matrix3d result_K;
-      Eigen::Vector3d result_b;
-      for (int r = 0; r < 3; ++r) {
-        result_b(r) = (*calibration)["b"].at(static_cast<std::size_t>(r)).get<double>();
-        for (int c = 0; c < 3; ++c)
-          result_K(r, c) = (*calibration)["K"]
-                               .at(static_cast<std::size_t>(r))
-                               .at(static_cast<std::size_t>(c))
-                               .get<double>();
-      }
-      if (result_K.allFinite() && result_b.allFinite()) {
-        K = result_K;
-        b = result_b;
-        calibrated = true;
-      }
-    } catch (const json::exception&) {
-      // Not three rows of three numbers: keep the calibration the session had.
-    }
-  }
+  if (!read_hit_text(string_field(fitted["coverage"], "hit"), result_hit)) return false;
   hit = std::move(result_hit);
   regions_hit = static_cast<int>(std::count(hit.begin(), hit.end(), true));
-  coverage_K = K;
-  if (calibrated || center) center = b;
-  coverage_from_fit = calibrated;
-  // The result counted samples[0, total); later ones (a fit while collecting) are classified.
-  std::size_t counted = samples.size();
-  if (fitted.contains("samples") && fitted["samples"].is_object() &&
-      fitted["samples"].contains("total") && fitted["samples"]["total"].is_number_unsigned())
-    counted = std::min<std::size_t>(counted, fitted["samples"]["total"].get<std::size_t>());
-  classified = counted;
-  if (coverage_from_fit) refresh_coverage();
+  coverage_source = CoverageSource::result;
   return true;
 }
 
@@ -264,12 +225,15 @@ json Session::to_json() const {
       {"stopped_at", stopped_at ? json(utc_iso8601(*stopped_at)) : json(nullptr)},
       {"samples", sample_count},
       {"rate_hz", std::round(rate_hz * 100) / 100},
+      {"first_sample_at", first_sample_at ? json(utc_iso8601_ms(*first_sample_at)) : json(nullptr)},
+      {"last_sample_at", last_sample_at ? json(utc_iso8601_ms(*last_sample_at)) : json(nullptr)},
       {"stop_reason", stop_reason ? json(to_string(*stop_reason)) : json(nullptr)},
       {"coverage",
        {{"fraction", coverage_fraction()},
         {"regions_total", hit.size()},
         {"regions_hit", regions_hit},
-        {"hit", hit_text(hit)}}},
+        {"hit", hit_text(hit)},
+        {"source", to_string(coverage_source)}}},
       {"has_result", result.has_value()},
       // The history shows it beside the result: a good verdict can fail the station's limits.
       {"result_acceptance",
@@ -323,6 +287,10 @@ SessionFromJson Session::from_json(const json& saved) {
   s.duration_s = optional_field<double>(saved, "duration_s");
   s.auto_stop_coverage = optional_field<double>(saved, "auto_stop_coverage");
   s.rate_hz = optional_field<double>(saved, "rate_hz").value_or(0);
+  if (const auto first = optional_field<std::string>(saved, "first_sample_at"))
+    s.first_sample_at = parse_utc_iso8601(*first);
+  if (const auto last = optional_field<std::string>(saved, "last_sample_at"))
+    s.last_sample_at = parse_utc_iso8601(*last);
   if (saved.contains("bridge") && saved["bridge"].is_object()) s.bridge = saved["bridge"];
   s.chip = string_field(saved, "chip");
   if (!s.chip.empty())

@@ -6,7 +6,6 @@
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
-#include <deque>
 #include <optional>
 #include <span>
 #include <string>
@@ -84,6 +83,25 @@ std::string session_id(std::chrono::system_clock::time_point started, std::uint6
 // nullopt for a name that is no session id (a directory made by hand or another program).
 std::optional<SessionId> parse_session_id(const std::string& id);
 
+// Whose count session.coverage is (coverage.source in the API). A fit's coverage — the regions
+// of its inliers' calibrated directions K (m - b) — is the one LOW_COVERAGE, coverage_min and
+// ready_to_stop read; the estimate only stands in before a session has one.
+enum class CoverageSource {
+  estimate,  // no fit yet: raw directions around a sphere fit's centre (K = I), every sample
+  live_fit,  // the latest live fit's coverage, as /status live_fit.coverage says it
+  result,    // the session's stored result's coverage
+};
+
+inline constexpr EnumName<CoverageSource> kCoverageSourceNames[] = {
+    {CoverageSource::estimate, "estimate"},
+    {CoverageSource::live_fit, "live_fit"},
+    {CoverageSource::result, "result"},
+};
+
+inline const char* to_string(CoverageSource source) {
+  return name_of(kCoverageSourceNames, source, "unknown");
+}
+
 struct SessionFromJson;
 
 class Session {
@@ -104,6 +122,7 @@ class Session {
   template <class OnSample>
   std::optional<StopReason> add(std::span<const protocol::Sample> batch, Clock::time_point now,
                                 OnSample&& on_sample) {
+    const std::uint64_t count_before = sample_count;
     for (const auto& sample : batch) {
       if (max_samples && sample_count >= *max_samples) break;
       const Eigen::Vector3d value(sample.x, sample.y, sample.z);
@@ -111,6 +130,7 @@ class Session {
       on_sample(value);
       ++sample_count;
     }
+    if (sample_count > count_before) arrived(now);
     if (max_samples && sample_count >= *max_samples) return StopReason::max_samples;
     if (duration_reached(now)) return StopReason::duration;
     return std::nullopt;
@@ -127,22 +147,19 @@ class Session {
   // unknown). A session of text lines takes frames of its --chip or default chip, which confirm
   // it, but not of another: that would give its earlier samples a chip nobody saw.
   std::size_t samples_of_its_chip(std::span<const protocol::Sample> batch) const;
-  // Every ~0.5 s while collecting: the duration and coverage limits, the coverage and the rate.
+  // Every ~0.5 s while collecting: the duration and coverage limits and the coverage.
   // Returns why the session must stop now (duration or coverage), if it must.
   std::optional<StopReason> tick(Clock::time_point now);
-  // Collecting → stopped with `reason`; the final rate and coverage.
+  // Collecting → stopped with `reason`; the final coverage.
   void stop(StopReason reason, SystemClock::time_point when, Clock::time_point now);
-  // Classifies new samples by region (fit::coverage_region) under the coverage calibration: the
-  // session's latest fit once there is one, else K = I around a sphere fit's centre (refitted as
-  // the session grows).
+  // The estimate: classifies new samples by region (fit::coverage_region) with K = I around a
+  // sphere fit's centre (refitted as the session grows). Nothing once a fit's coverage is the
+  // session's: the session shows that fit's figure, not one of its own beside it.
   void refresh_coverage();
-  // A fit of samples[0, samples_fitted) under K and b (in the samples' units): its coverage (of
-  // its inliers) becomes the session's, and later samples are classified under K and b.
-  void adopt_fit_coverage(const std::vector<bool>& fit_hit, const Eigen::Matrix3d& K,
-                          const Eigen::Vector3d& b, std::size_t samples_fitted);
-  // A stored result (result JSON) of this session: its coverage becomes the session's, and its
-  // K and b the coverage calibration when the result is in the samples' units. False when the
-  // result carries no usable coverage (the session's is kept).
+  // The live fit's coverage (its `hit`, one per region) becomes the session's, as it is.
+  void adopt_fit_coverage(const std::vector<bool>& fit_hit);
+  // A stored result (result JSON) of this session: its coverage becomes the session's. False
+  // when the result carries no usable coverage (the session's is kept).
   bool adopt_result_coverage(const nlohmann::json& fitted);
   double coverage_fraction() const;
   SessionState state() const {
@@ -183,15 +200,21 @@ class Session {
 
   std::uint64_t sample_count = 0;  // authoritative (old sessions release their samples)
   SampleChunks samples;            // held for the newest session only, counts
+  // When the first and the latest sample arrived (system clock, kept to the millisecond in
+  // session.json): rate_hz is the rate between them, so the time before the first sample and
+  // after the last (an unplugged device, a stop later) does not dilute it.
+  std::optional<SystemClock::time_point> first_sample_at, last_sample_at;
   double rate_hz = 0;
-  std::deque<std::pair<Clock::time_point, std::uint64_t>> rate_window;
+  // rate_hz from sample_count, first_sample_at and last_sample_at: (samples - 1) over the span,
+  // 0 before two samples arrived apart.
+  void update_rate();
 
-  // Live coverage: regions of coverage_K (m - center) of every sample (fit::coverage_region).
-  std::optional<Eigen::Vector3d> center;  // b of the coverage calibration
-  Eigen::Matrix3d coverage_K = Eigen::Matrix3d::Identity();
-  bool coverage_from_fit = false;  // center and coverage_K are a fit's (no sphere refits)
+  // session.coverage: a fit's regions, or the estimate's of every sample (CoverageSource).
+  CoverageSource coverage_source = CoverageSource::estimate;
   std::vector<bool> hit;
   int regions_hit = 0;
+  // The estimate's state: the centre it is seen from, how far it has classified.
+  std::optional<Eigen::Vector3d> center;
   std::size_t classified = 0;         // samples[0, classified) are in `hit`
   std::size_t center_fitted_for = 0;  // sample count of the last center estimate
 
@@ -205,6 +228,8 @@ class Session {
 
  private:
   bool duration_reached(Clock::time_point now) const;
+  // Samples arrived at `now` (steady): the latest arrival, the first too if it is the first.
+  void arrived(Clock::time_point now);
 };
 
 // What Session::from_json made of a document: the session, or why the document is none.

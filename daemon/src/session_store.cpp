@@ -254,11 +254,15 @@ void SessionStore::add_samples_locked(Stored& s, const std::vector<protocol::Sam
     changed_locked(s);
   }
   const std::size_t of_its_chip = s.samples_of_its_chip(samples);
+  const bool first_samples = s.sample_count == 0;
   const auto stop_reason =
       s.add(std::span(samples).first(of_its_chip), now, [&](const Eigen::Vector3d& value) {
         storage::append_sample_line(s.pending, value);
         ++samples_total_;
       });
+  // session.json gets the first sample's time now: a daemon that dies later is recovered with
+  // the rate measured from it.
+  if (first_samples && s.sample_count > 0) changed_locked(s);
   if (stop_reason) {
     stop_locked(s, *stop_reason);
   } else if (of_its_chip < samples.size()) {
@@ -543,14 +547,22 @@ std::uint64_t SessionStore::store_result_locked(const std::string& session_id, c
   return seq;
 }
 
-void SessionStore::adopt_live_coverage(const std::string& session_id,
-                                       const std::vector<bool>& fit_hit, const Eigen::Matrix3d& K,
-                                       const Eigen::Vector3d& b, std::size_t samples_fitted) {
+bool SessionStore::publish_live_fit(const std::string& session_id, json live,
+                                    const std::vector<bool>* fit_hit) {
   std::lock_guard lock(mutex_);
   Stored* s = find_locked(session_id);
-  if (s == nullptr || !s->collecting) return;
-  s->adopt_fit_coverage(fit_hit, K, b, samples_fitted);
-  changed_locked(*s);
+  if (s == nullptr || !s->collecting) return false;
+  if (fit_hit != nullptr) {
+    s->adopt_fit_coverage(*fit_hit);
+    changed_locked(*s);
+  }
+  live_fit_ = std::move(live);
+  return true;
+}
+
+json SessionStore::live_fit_json() {
+  std::lock_guard lock(mutex_);
+  return live_fit_;
 }
 
 std::uint64_t SessionStore::store_verification(const std::string& session_id,
@@ -665,7 +677,8 @@ json SessionStore::status_json() {
   return {{"state", to_string(state_locked())},
           {"session", sessions_.empty() ? json(nullptr) : sessions_.back()->to_json()},
           {"storage", storage_json_locked()},
-          {"latest_result", latest_result_summary_locked()}};
+          {"latest_result", latest_result_summary_locked()},
+          {"live_fit", live_fit_}};
 }
 
 json SessionStore::current_session_json() {

@@ -185,12 +185,15 @@ class SessionStore {
   std::uint64_t store_result(const std::string& session_id, const nlohmann::json& result,
                              const std::string& verdict);
 
-  // The live fit's coverage and calibration for `session_id` (Session::adopt_fit_coverage), so
-  // /status, auto-stop and the history count coverage as the fit does. Ignored when the session
-  // is gone or no longer collecting (a stored result then has the last word).
-  void adopt_live_coverage(const std::string& session_id, const std::vector<bool>& fit_hit,
-                           const Eigen::Matrix3d& K, const Eigen::Vector3d& b,
-                           std::size_t samples_fitted);
+  // Publishes a live fit of `session_id` (/status live_fit) and makes its coverage (`fit_hit`,
+  // null for a refusal) the session's, in one step under the store's lock: one /status reads
+  // the same regions in session.coverage and live_fit.coverage, and auto-stop reads them too.
+  // False, and nothing published, when the session is gone or no longer collecting: the fit
+  // is then of none of the session's figures (the last one it read, or its result, stands).
+  bool publish_live_fit(const std::string& session_id, nlohmann::json live,
+                        const std::vector<bool>* fit_hit);
+  // The latest live fit published (web/API.md, "live_fit"), null before the first.
+  nlohmann::json live_fit_json();
 
   // Stores `session_id`'s latest verification with the next result_seq, and writes it
   // (sessions/<id>/verification.json, replaced atomically) before returning, without waiting
@@ -274,6 +277,7 @@ class SessionStore {
   std::uint64_t result_seq_ = 0;
   std::uint64_t samples_total_ = 0;
   std::optional<LatestResult> latest_;
+  nlohmann::json live_fit_;  // publish_live_fit's; stays after its session stops
   // A document not written yet, and how its writing went so far (for the log).
   struct UnsavedDocument {
     nlohmann::json content;           // the file's content

@@ -37,11 +37,9 @@ constexpr std::uint64_t kCounterCeiling = 1'000'000'000'000;
 std::optional<SystemClock::time_point> modification_time(const fs::path& path) {
   struct stat info {};
   if (::stat(path.c_str(), &info) != 0) return std::nullopt;
-  return SystemClock::from_time_t(info.st_mtime);
-}
-
-double seconds_between(SystemClock::time_point from, SystemClock::time_point to) {
-  return std::chrono::duration<double>(to - from).count();
+  return SystemClock::from_time_t(info.st_mtim.tv_sec) +
+         std::chrono::duration_cast<SystemClock::duration>(
+             std::chrono::nanoseconds(info.st_mtim.tv_nsec));
 }
 
 // The string at `key`, or "" when absent or not a string (files on disk are untrusted).
@@ -353,8 +351,14 @@ void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) con
     s.stop_reason = StopReason::daemon_restart;
     s.stopped_at = modification_time(samples_file).value_or(SystemClock::now());
     if (*s.stopped_at < s.started_at) s.stopped_at = s.started_at;
-    const double seconds = seconds_between(s.started_at, *s.stopped_at);
-    s.rate_hz = seconds > 0 ? static_cast<double>(s.sample_count) / seconds : 0;
+    // samples.csv is written within a tick (0.5 s) of its last line's arrival: that line's time,
+    // unless session.json saw a later one. Files of an older magcald name no first sample: the
+    // start stands in for it.
+    if (s.sample_count > 0) {
+      if (!s.first_sample_at) s.first_sample_at = s.started_at;
+      if (!s.last_sample_at || *s.last_sample_at < *s.stopped_at) s.last_sample_at = *s.stopped_at;
+    }
+    s.update_rate();
     s.refresh_coverage();
     entry.recovered = true;
     log::notice("session " + s.id +

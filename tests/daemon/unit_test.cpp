@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <algorithm>
 
+#include <fcntl.h>
 #include <poll.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -793,6 +794,52 @@ TEST(SessionStore, ReloadRecoversCollectingSessionAndSetsAsideDamage) {
             "-2");
 }
 
+// A session the daemon died collecting is recovered with the rate its samples came at: from
+// its first sample's time in session.json (to the millisecond) to its samples file's last
+// write, not over whole seconds from its start.
+TEST(SessionStore, ARecoveredSessionsRateIsFromItsFirstToItsLastSampleToTheMillisecond) {
+  const TempDir dir("magcald-unit");
+  std::string id;
+  std::string first_text;
+  {
+    SessionStore store(dir.path());
+    store.load();
+    id = (*store.start({}))["id"];
+    const auto t0 = SessionStore::Clock::now();
+    store.add_samples(ring(1), magcal::Unit::microtesla, t0 + std::chrono::milliseconds(1234));
+    store.add_samples(ring(240), magcal::Unit::microtesla, t0 + std::chrono::milliseconds(1500));
+    store.flush();  // as the 0.5 s tick would; then the process "dies" without stopping
+    first_text = store.current_session_json()["first_sample_at"];
+  }
+  const auto first = parse_utc_iso8601(first_text);
+  ASSERT_TRUE(first) << first_text;
+  EXPECT_EQ(first_text.size(), 24u) << "to the millisecond: " << first_text;
+  // The samples file last written 1.6 s after the first sample: 240 intervals in 1.6 s.
+  const fs::path samples = dir.path() / "sessions" / id / "samples.csv";
+  const auto written = *first + std::chrono::milliseconds(1600);
+  const auto since_epoch = written.time_since_epoch();
+  const auto whole = std::chrono::duration_cast<std::chrono::seconds>(since_epoch);
+  const struct timespec times[2] = {
+      {0, UTIME_OMIT},
+      {static_cast<time_t>(whole.count()),
+       static_cast<long>(
+           std::chrono::duration_cast<std::chrono::nanoseconds>(since_epoch - whole).count())}};
+  ASSERT_EQ(::utimensat(AT_FDCWD, samples.c_str(), times, 0), 0) << std::strerror(errno);
+
+  SessionStore reloaded(dir.path());
+  reloaded.load();
+  const auto session = reloaded.current_session_json();
+  EXPECT_EQ(session["stop_reason"], "daemon_restart");
+  EXPECT_EQ(session["samples"], 241);
+  EXPECT_EQ(session["first_sample_at"], first_text);
+  EXPECT_EQ(session["rate_hz"], 150.0) << "240 intervals in 1.6 s";
+  // Read back again, a recovered session says the same.
+  reloaded.flush();
+  SessionStore again(dir.path());
+  again.load();
+  EXPECT_EQ(again.current_session_json()["rate_hz"], 150.0);
+}
+
 TEST(StateDir, LoadRecoversTheNewestCollectingSessionAndKeepsOnlyItsSamples) {
   // Files written by hand, as a crash leaves them, read by StateDir alone (no store, no lock).
   const TempDir dir("magcald-unit");
@@ -1298,9 +1345,9 @@ TEST(SessionStore, TheFirstSamplesFixTheChipAndLaterOnesMustBeOfIt) {
   EXPECT_EQ(csv_rows(dir.path(), session), 120u);
 }
 
-// Once a fit is adopted the session counts coverage as fit::compute_coverage does under that
-// fit's K and b (fit::coverage_region), for the samples after the fit too, and auto-stop follows.
-TEST(Session, CoverageAfterAFitIsTheFitsDefinitionAndDrivesAutoStop) {
+// Once a fit's coverage is the session's, the session shows that figure as it is — later
+// samples do not add regions of their own beside it — until the next fit's; auto-stop reads it.
+TEST(Session, AFitsCoverageIsTheSessionsAsItIsAndDrivesAutoStop) {
   const auto t0 = Session::Clock::now();
   Session session;
   session.collecting = true;
@@ -1317,23 +1364,28 @@ TEST(Session, CoverageAfterAFitIsTheFitsDefinitionAndDrivesAutoStop) {
   };
   EXPECT_FALSE(session.add(slice(0, 600), t0, count));
   EXPECT_FALSE(session.tick(t0 + std::chrono::milliseconds(500)));
-  // The true calibration of the stretched spiral; the "fit" saw its first 600 samples, all
-  // inliers, so its coverage is compute_coverage's.
+  EXPECT_EQ(session.to_json()["coverage"]["source"], "estimate");
+  // The true calibration of the stretched spiral; the "fit" saw its first 600 samples.
   Eigen::Matrix3d K = Eigen::Vector3d(1.0 / 400, 1.0 / 200, 1.0 / 200).asDiagonal();
   const Eigen::Vector3d b(-60, -200, -40);
   std::vector<Eigen::Vector3d> all;
   for (const auto& s : spiral) all.emplace_back(s.x, s.y, s.z);
   const std::vector<Eigen::Vector3d> first(all.begin(), all.begin() + 600);
   const auto fitted = magcal::fit::compute_coverage(first, b, K);
-  session.adopt_fit_coverage(fitted.hit, K, b, 600);
-  EXPECT_EQ(session.regions_hit, fitted.regions_hit);
+  session.adopt_fit_coverage(fitted.hit);
+  EXPECT_EQ(session.hit, fitted.hit);
+  EXPECT_EQ(session.to_json()["coverage"]["source"], "live_fit");
   EXPECT_LT(session.coverage_fraction(), 0.9);
-  // Later samples are classified under the fit's K and b: with all of them the session's
-  // coverage is compute_coverage's of all, and it stops on it.
+  // More samples, and the session still shows the fit's figure: no auto-stop on a count the
+  // fit did not make.
   EXPECT_FALSE(session.add(slice(600, 2000), t0 + std::chrono::milliseconds(600), count));
-  EXPECT_EQ(session.tick(t0 + std::chrono::milliseconds(1000)), StopReason::coverage);
+  EXPECT_FALSE(session.tick(t0 + std::chrono::milliseconds(1000)));
+  EXPECT_EQ(session.hit, fitted.hit);
+  // The next fit, of all of them, stops it at the next tick.
   const auto whole = magcal::fit::compute_coverage(all, b, K);
-  EXPECT_EQ(session.regions_hit, whole.regions_hit);
+  ASSERT_GE(whole.fraction, 0.9);
+  session.adopt_fit_coverage(whole.hit);
+  EXPECT_EQ(session.tick(t0 + std::chrono::milliseconds(1500)), StopReason::coverage);
   EXPECT_EQ(session.hit, whole.hit);
   // A stored result's coverage then replaces the session's, bit for bit.
   nlohmann::json result = {{"units", "uT"},
@@ -1343,6 +1395,7 @@ TEST(Session, CoverageAfterAFitIsTheFitsDefinitionAndDrivesAutoStop) {
   EXPECT_TRUE(session.adopt_result_coverage(result));
   EXPECT_EQ(session.to_json()["coverage"]["hit"], result["coverage"]["hit"]);
   EXPECT_EQ(session.to_json()["coverage"]["fraction"], 0.37);
+  EXPECT_EQ(session.to_json()["coverage"]["source"], "result");
   EXPECT_FALSE(session.adopt_result_coverage({{"coverage", {{"hit", "01"}}}}));
   EXPECT_FALSE(session.adopt_result_coverage(nlohmann::json::array()));
   EXPECT_EQ(session.regions_hit, 37);
@@ -1370,7 +1423,8 @@ TEST(Session, LimitsCoverageAndRateWithoutAnyFile) {
   EXPECT_FALSE(session.tick(t0 + std::chrono::milliseconds(500)));
   EXPECT_FALSE(session.add(slice(100, 200), t0 + std::chrono::milliseconds(900), count));
   EXPECT_FALSE(session.tick(t0 + std::chrono::milliseconds(1000)));
-  EXPECT_NEAR(session.rate_hz, 100 / 0.5, 1e-9) << "100 samples in the 0.5 s between ticks";
+  EXPECT_NEAR(session.rate_hz, 199 / 0.8, 1e-9)
+      << "the 199 samples after the first, over the 0.8 s from its arrival to the latest";
   const double cap = session.coverage_fraction();
   EXPECT_GT(cap, 0.0);
   EXPECT_LT(cap, 0.5);
@@ -1386,7 +1440,8 @@ TEST(Session, LimitsCoverageAndRateWithoutAnyFile) {
   EXPECT_EQ(json["state"], "stopped");
   EXPECT_EQ(json["stop_reason"], "max_samples");
   EXPECT_EQ(json["samples"], 1000);
-  EXPECT_EQ(json["rate_hz"], 500.0);
+  // The 1000th sample came at 1.6 s: the stop at 2 s does not dilute the rate.
+  EXPECT_EQ(json["rate_hz"], 666.0);
   EXPECT_GE(json["coverage"]["fraction"].get<double>(), 0.5);
 
   Session timed;
@@ -1416,6 +1471,8 @@ void expect_same_session(const Session& back, const Session& s) {
   EXPECT_EQ(back.duration_s, s.duration_s);
   EXPECT_EQ(back.auto_stop_coverage, s.auto_stop_coverage);
   EXPECT_EQ(back.rate_hz, s.rate_hz);
+  EXPECT_EQ(back.first_sample_at, s.first_sample_at);
+  EXPECT_EQ(back.last_sample_at, s.last_sample_at);
   EXPECT_EQ(back.bridge, s.bridge);
   EXPECT_EQ(back.chip, s.chip);
   EXPECT_EQ(back.chip_source, s.chip_source);
@@ -1440,6 +1497,10 @@ TEST(Session, FromJsonReadsBackEveryFieldToFileJsonWrote) {
   s.duration_s = 60.5;
   s.auto_stop_coverage = 0.9;
   s.rate_hz = 74.25;
+  // To the millisecond, as the rate is measured between them.
+  s.first_sample_at = *parse_utc_iso8601("2026-01-01T10:00:05.125Z");
+  s.last_sample_at = *parse_utc_iso8601("2026-01-01T10:00:59.008Z");
+  EXPECT_EQ(*s.last_sample_at - *s.first_sample_at, std::chrono::milliseconds(53883));
   s.bridge = {{"path", "/dev/ttyUSB0"}, {"kind", "usb"}, {"usb", nullptr}};
   s.chip = "qmc5883l";
   s.units = "gauss";

@@ -196,11 +196,10 @@ constexpr int kCoverageRegions = kCoverageBands * kCoverageSectors;
 int region_of_direction(const Eigen::Vector3d& direction);
 
 // Coverage, the one definition: the share of the kCoverageRegions regions hit by the calibrated
-// directions K (m - b) of the samples. A fit's result counts its inliers under its own K and b;
-// the daemon's live session coverage (/status, auto-stop, the session history) counts every
-// sample under the session's latest fit (live or final), and before the first fit under a sphere
-// fit's centre with K = I; a stored result's coverage replaces it. This is the region of one
-// sample m, -1 when K (m - b) is zero or not finite.
+// directions K (m - b) of a fit's inliers, under its own K and b (what LOW_COVERAGE and
+// coverage_min read). The daemon's session coverage is one fit's as it is (live or final), and
+// before the first fit an estimate under a sphere fit's centre with K = I. This is the region
+// of one sample m, -1 when K (m - b) is zero or not finite.
 int coverage_region(const Eigen::Vector3d& sample, const Eigen::Matrix3d& K,
                     const Eigen::Vector3d& b);
 
