@@ -54,6 +54,12 @@ target_link_libraries(daemon_coverage_e2e_test PRIVATE magcal_test_support magca
   magcal_protocol GTest::gtest_main magcal_warnings util)
 gtest_discover_tests(daemon_coverage_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 
+# A session's rate_hz after an unplug and after a crash, end to end.
+add_executable(daemon_rate_e2e_test rate_e2e_test.cpp)
+target_link_libraries(daemon_rate_e2e_test PRIVATE magcal_test_support magcal_sim
+  magcal_protocol GTest::gtest_main magcal_warnings util)
+gtest_discover_tests(daemon_rate_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
+
 # The bridge's commands end to end: /device, /device/config, /selftest against the simulator
 # (--device sim) and against a test playing a bridge on a pty.
 add_executable(daemon_device_e2e_test device_e2e_test.cpp)

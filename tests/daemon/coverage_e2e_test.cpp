@@ -1,6 +1,7 @@
 // One coverage definition in magcald: /status session.coverage (which auto-stop reads), the live
 // fit's, the result's and the session history's are the same regions for the same session, also
-// after a restart. The real daemon binary reads a real pty; the test plays the bridge.
+// while samples keep coming and after a restart. The real daemon binary reads a real pty (the
+// test plays the bridge) or its built-in simulator.
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -76,4 +77,50 @@ TEST(Coverage, StatusLiveFitResultAndHistoryCountTheSameRegions) {
   daemon = daemon_on(pty.slave_path(), {}, state.path());
   EXPECT_EQ(regions(daemon->get("/sessions/" + id).json()["coverage"]), result);
   EXPECT_EQ(regions(daemon->get("/sessions/" + id + "/result").json()["coverage"]), result);
+}
+
+// While samples keep coming (the live fit a snapshot behind them), one /status reads the same
+// regions in session.coverage and live_fit.coverage; auto-stop stops on that figure, and the
+// stopped session shows the live fit it stopped on.
+TEST(Coverage, WhileCollectingAndAtAutoStopTheSessionShowsItsLiveFitsCoverage) {
+  DaemonConfig config;
+  config.args = {"--device", "sim:rate=160,seed=5"};
+  DaemonProcess daemon(config);
+  start_healthy(daemon);
+  ASSERT_EQ(daemon.post("/start").status, 201);
+  json status;
+  const auto live_fit_behind = [&] {
+    status = daemon.status();
+    const json& live = status["live_fit"];
+    return live.is_object() && live.contains("coverage") &&
+           live["session_id"] == status["session"]["id"] &&
+           status["session"]["samples"].get<int>() > live["samples"].get<int>();
+  };
+  for (int reading = 0; reading < 3; ++reading) {
+    ASSERT_TRUE(wait_until(live_fit_behind, 60s)) << status.dump();
+    EXPECT_EQ(status["session"]["coverage"]["source"], "live_fit");
+    EXPECT_EQ(regions(status["session"]["coverage"]), regions(status["live_fit"]["coverage"]))
+        << "session " << status["session"]["samples"] << " samples, live fit "
+        << status["live_fit"]["samples"];
+  }
+  ASSERT_EQ(daemon.post("/stop").status, 200);
+
+  ASSERT_EQ(daemon.post("/start", R"({"auto_stop_coverage": 0.5})").status, 201);
+  ASSERT_TRUE(wait_until(
+      [&] {
+        status = daemon.status();
+        return status["session"]["state"] == "stopped";
+      },
+      60s))
+      << status.dump();
+  EXPECT_EQ(status["session"]["stop_reason"], "coverage");
+  EXPECT_EQ(status["live_fit"]["session_id"], status["session"]["id"]);
+  EXPECT_EQ(regions(status["session"]["coverage"]), regions(status["live_fit"]["coverage"]));
+  EXPECT_GE(status["session"]["coverage"]["fraction"].get<double>(), 0.5);
+  // The figure the live fit's LOW_COVERAGE check (and so ready_to_stop) reads, too.
+  json low_coverage;
+  for (const json& check : status["live_fit"]["quality"]["checks"])
+    if (check["code"] == "LOW_COVERAGE") low_coverage = check;
+  ASSERT_TRUE(low_coverage.is_object()) << status["live_fit"].dump();
+  EXPECT_EQ(low_coverage["value"], status["session"]["coverage"]["fraction"]);
 }
