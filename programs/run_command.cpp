@@ -274,9 +274,42 @@ void check_output_writable(const std::string& path) {
 // or replaced by another is not this run's rotation, and its samples are not fitted.
 struct RotationEnd {
   bool completed = false;
-  std::string why;  // when not completed: what stopped it
-  json session;     // the session object last seen
+  bool timed_out = false;  // completed by --timeout, short of --until-coverage
+  std::string why;         // when not completed: what stopped it
+  json session;            // the session object last seen
 };
+
+// Says, even with --quiet, that the timeout ended `what` short of --until-coverage, with the
+// coverage that judges it: that of `judged`, the fit (or verification) of its samples, which
+// LOW_COVERAGE and coverage_min read; the session's, named by its source, when there is none
+// (the fit was refused). The fit that follows a short rotation has less to go on.
+void say_timed_out(const char* what, const RunOptions& options, const RotationEnd& end,
+                   const json& judged) {
+  if (!end.timed_out) return;
+  const json* coverage = judged.is_object() && judged.contains("coverage") &&
+                                 judged["coverage"].is_object() &&
+                                 judged["coverage"].contains("fraction")
+                             ? &judged["coverage"]
+                             : nullptr;
+  const char* whose = "the fit's";
+  std::string note;
+  if (judged.is_object() && judged.contains("calibration_source")) whose = "the verification's";
+  if (coverage == nullptr) {
+    const json& session = end.session;
+    coverage = session.is_object() && session.contains("coverage") ? &session["coverage"] : nullptr;
+    whose = "the session's";
+    const std::string source = coverage != nullptr && coverage->is_object()
+                                   ? coverage->value("source", std::string("?"))
+                                   : std::string("?");
+    note = " (" + source + "; no fit of this rotation judged it)";
+  }
+  const double fraction =
+      coverage != nullptr && coverage->is_object() ? coverage->value("fraction", 0.0) : 0.0;
+  std::fprintf(stderr,
+               "magcal run: %s: the timeout (%g s) stopped the rotation short of "
+               "--until-coverage %g; %s coverage %.2f%s, the figure coverage_min reads\n",
+               what, options.timeout_s, options.until_coverage, whose, fraction, note.c_str());
+}
 
 // Why /status's `device` gives the session no samples: "" while it is connected and not stale,
 // else the state and device.error's words ("disconnected: end of file (device gone)").
@@ -419,19 +452,9 @@ RotationEnd collect(DaemonClient& daemon, const RunOptions& options, const char*
       if (code == 409) continue;  // it stopped meanwhile: its stop_reason says by what
       if (code != 200) throw Failure{2, "POST /stop: HTTP " + std::to_string(code)};
       end.completed = true;
+      end.timed_out = true;  // said once the fit says its coverage (say_timed_out)
       const json stopped = json::parse(text, nullptr, false);
       if (stopped.is_object()) end.session = stopped;
-      // The stopped session's coverage, not the last poll's: samples came in until the stop,
-      // and the fit (and its coverage_min check) has them all.
-      const double at_stop =
-          stopped.is_object()
-              ? stopped.value("coverage", json::object()).value("fraction", coverage)
-              : coverage;
-      // Said even with --quiet: the fit that follows has less to go on.
-      std::fprintf(stderr,
-                   "magcal run: %s: the timeout (%g s) stopped the rotation with the session's "
-                   "coverage at %.3f, short of --until-coverage %g\n",
-                   what, options.timeout_s, at_stop, options.until_coverage);
       break;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(200));  // poll period of the bar
@@ -544,6 +567,7 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
     return {1, not_completed(first), {}, "the rotation was not completed", std::nullopt};
   int status = 0;
   const json fit = daemon.request_json("POST", "/fit", options.fit_body, &status);
+  say_timed_out("rotation 1", options, first, status == 200 ? fit : json());
   if (status == 422) {
     std::fprintf(stderr, "magcal run: cannot calibrate: %s\n", error_text(fit).c_str());
     return {1, fit, {}, "the fit was refused", setup_refusal(fit, "fit")};
@@ -610,6 +634,8 @@ Attempt attempt_once(DaemonClient& daemon, const RunOptions& options) {
             body["acceptance"].erase(name);
     }
     attempt.reply = daemon.request_json("POST", "/verify", body, &status);
+    say_timed_out("rotation 2 (verification)", options, second,
+                  status == 200 ? attempt.reply : json());
     if (status == 422) {
       std::fprintf(stderr, "magcal run: cannot verify: %s\n", error_text(attempt.reply).c_str());
       return {1,

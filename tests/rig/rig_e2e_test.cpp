@@ -19,7 +19,9 @@
 #include <functional>
 #include <mutex>
 #include <sstream>
+#include <string>
 #include <thread>
+#include <vector>
 
 #include <httplib.h>
 
@@ -1383,23 +1385,40 @@ TEST_F(Rig, MagcalRunExportsInTheDaemonsChipsFrameAsItsHelpSays) {
       << read_text(exported);
 }
 
-// A rotation the timeout cuts short says the session's coverage at the stop: the figure the
-// fit's coverage_min check then reads, not an older poll's.
+namespace {
+// The numbers after each `marker` in `text`, in order.
+std::vector<double> numbers_after(const std::string& text, const std::string& marker) {
+  std::vector<double> found;
+  for (std::size_t at = text.find(marker); at != std::string::npos; at = text.find(marker, at + 1))
+    found.push_back(std::stod(text.substr(at + marker.size())));
+  return found;
+}
+}  // namespace
+
+// A rotation the timeout cuts short says the coverage that judges it — its fit's, the value the
+// coverage_min check names — at every attempt, also one cut before the first live fit (1.5 s
+// at 160 Hz), when the session still showed its raw estimate.
 TEST_F(Rig, MagcalRunSaysTheCoverageTheTimeoutStoppedAtAsTheFitSeesIt) {
-  auto daemon = rig_daemon("sim:rate=500,seed=23,cap=70", config());
-  const auto r = run(rig_run(*daemon, {"--until-coverage", "0.95", "--timeout", "3", "--quiet",
-                                       "--fit-body", R"({"acceptance": {"coverage_min": 0.95}})"}),
-                     dir_.path());
+  auto daemon = rig_daemon("sim:rate=160,seed=23", config());
+  const auto r =
+      run(rig_run(*daemon, {"--timeout", "1.5", "--until-pass", "--attempts", "2", "--quiet",
+                            "--fit-body", R"({"acceptance": {"coverage_min": 0.99}})"}),
+          dir_.path());
   EXPECT_EQ(r.exit_code, 3) << r.err;
-  const std::string said = "stopped the rotation with the session's coverage at ";
-  const std::size_t at = r.err.find(said);
-  ASSERT_NE(at, std::string::npos) << r.err;
-  const double stopped_at = std::stod(r.err.substr(at + said.size()));
+  const std::vector<double> said = numbers_after(r.err, "; the fit's coverage ");
+  const std::vector<double> judged = numbers_after(r.err, "coverage_min (value ");
+  ASSERT_EQ(said.size(), 2u) << r.err;
+  ASSERT_EQ(judged.size(), 2u) << r.err;
+  for (std::size_t n = 0; n < said.size(); ++n)
+    EXPECT_NEAR(said[n], judged[n], 0.005) << "attempt " << n + 1 << ":\n" << r.err;
+  EXPECT_EQ(r.err.find("the session's coverage"), std::string::npos) << r.err;
+  // The last attempt's: its result, and its session in the history, which takes the result's.
   const json result = json::parse(r.out);
-  EXPECT_NEAR(stopped_at, result["coverage"]["fraction"].get<double>(), 0.0005) << r.err;
-  EXPECT_NEAR(stopped_at,
-              daemon->get("/sessions").json()["sessions"][0]["coverage"]["fraction"].get<double>(),
-              0.0005);
+  const double fraction = result["coverage"]["fraction"].get<double>();
+  EXPECT_NEAR(said.back(), fraction, 0.005) << r.err;
+  const json newest = daemon->get("/sessions").json()["sessions"][0];
+  EXPECT_EQ(newest["coverage"]["fraction"].get<double>(), fraction);
+  EXPECT_EQ(newest["coverage"]["source"], "result");
 }
 
 // The bridge unplugged mid-rotation: the run says so while it waits, in device.error's words,
