@@ -207,7 +207,8 @@ bool DeviceRoutes::settle_loaded_pending_locked(std::size_t loaded) {
 
 bool DeviceRoutes::expire_pending_locked() {
   const std::optional<UnitEpoch> now_epoch = device_.unit_epoch();
-  const auto now = now_();
+  // In whole milliseconds, as `at` is written: the bound then holds to the millisecond.
+  const auto now = std::chrono::floor<std::chrono::milliseconds>(now_());
   bool changed = false;
   for (json& test : pending_.list) {
     if (marked(test)) continue;
@@ -480,7 +481,7 @@ Reply DeviceRoutes::self_test() {
                                   ? status["session"].value("id", std::string())
                                   : std::string();
   json out = {{"chip", "hmc5883l"},
-              {"at", utc_iso8601(now_())},
+              {"at", utc_iso8601_ms(now_())},
               {"session_id", session.empty() ? json(nullptr) : json(session)},
               {"bridge", device_identity_json(identify_device(device_.status().path, "/", "/"))},
               {"gain_code", reading->gain_code},

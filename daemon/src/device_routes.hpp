@@ -42,8 +42,8 @@ class DeviceRoutes {
   // rewritten and fsynced per test.
   static constexpr std::size_t kMaxPendingSelfTests = 10;
 
-  // The UTC time now: a self-test's `at` and the time its age is judged by. A test moves it to
-  // judge kPendingSelfTestMaxAge without waiting ten minutes.
+  // The UTC time now: a self-test's `at` (to the millisecond) and the time its age is judged
+  // by. A test moves it to judge kPendingSelfTestMaxAge without waiting ten minutes.
   using WallClock = std::function<std::chrono::system_clock::time_point()>;
 
   // Reads the pending self-tests and the latest session's self-tests from `state_dir` (after

@@ -230,7 +230,7 @@ std::optional<std::string> self_test_problem(const json& test) {
       {"chip", true, [](const json& v) { return v.is_string(); }, "a string"},
       {"at", true,
        [](const json& v) { return v.is_string() && parse_utc_iso8601(v.get<std::string>()); },
-       "a UTC time (2026-12-12T08:30:00Z)"},
+       "a UTC time (2026-12-12T08:30:00.125Z)"},
       {"session_id", true, [](const json& v) { return v.is_string() || v.is_null(); },
        "a session id or null"},
       {"gain_code", true, [](const json& v) { return v.is_number_unsigned(); }, "a gain code"},

@@ -17,7 +17,10 @@ std::string format_utc(std::chrono::system_clock::time_point time, const char* p
 inline std::string utc_iso8601(std::chrono::system_clock::time_point time) {
   return format_utc(time, "%Y-%m-%dT%H:%M:%SZ");
 }
-// utc_iso8601's text read back; nullopt for anything else.
+// "2026-12-12T08:30:00.125Z": the same form with the milliseconds (truncated), for a time judged
+// to below a second (a self-test's `at`, whose age bounds its use).
+std::string utc_iso8601_ms(std::chrono::system_clock::time_point time);
+// The text of either read back ("...:00Z" or "...:00.125Z"); nullopt for anything else.
 std::optional<std::chrono::system_clock::time_point> parse_utc_iso8601(const std::string& text);
 
 }  // namespace magcal::daemon

@@ -844,10 +844,12 @@ TEST(DeviceApi, AnEntryOfASelftestFileThatIsNoSelfTestIsSkippedAndTheFileSetAsid
   json bad_time = planted_self_test("yesterday");
   json bad_pass = planted_self_test("2026-01-02T03:04:06Z");
   bad_pass["pass"] = "yes";
-  const std::string content = json{
-      {"self_tests",
-       {json{{"x", 1}}, planted_self_test("2026-01-02T03:04:05Z"), bad_time,
-        bad_pass}}}.dump();
+  // Both forms of `at` load: whole seconds (files from before the milliseconds) and these.
+  const std::string content =
+      json{{"self_tests",
+            {json{{"x", 1}}, planted_self_test("2026-01-02T03:04:05Z"), bad_time, bad_pass,
+             planted_self_test("2026-01-02T03:04:06.250Z")}}}
+          .dump();
   const fs::path pending = state / "pending_selftest.json";
   std::ofstream(pending) << content;
   DaemonConfig config;
@@ -858,12 +860,12 @@ TEST(DeviceApi, AnEntryOfASelftestFileThatIsNoSelfTestIsSkippedAndTheFileSetAsid
   ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
 
   const json listed = daemon.get("/device").json()["pending_self_tests"];
-  ASSERT_EQ(listed.size(), 1u) << listed.dump();
+  ASSERT_EQ(listed.size(), 2u) << listed.dump();
   EXPECT_EQ(listed[0]["at"], "2026-01-02T03:04:05Z");
   const std::string log = daemon.log_text();
-  for (const char* line : {": self-test 1 of 4 skipped: no 'chip'",
-                           ": self-test 3 of 4 skipped: 'at' is not a UTC time",
-                           ": self-test 4 of 4 skipped: 'pass' is not true or false"})
+  for (const char* line : {": self-test 1 of 5 skipped: no 'chip'",
+                           ": self-test 3 of 5 skipped: 'at' is not a UTC time",
+                           ": self-test 4 of 5 skipped: 'pass' is not true or false"})
     EXPECT_NE(log.find(pending.string() + line), std::string::npos) << line << "\n" << log;
   std::vector<fs::path> aside;
   for (const auto& entry : fs::directory_iterator(state))
@@ -930,6 +932,7 @@ TEST(DeviceApi, Qmc5883lSelfTestIsNotSupported) {
   EXPECT_EQ(reply.status, 501) << reply.body;
   EXPECT_EQ(reply.json()["error"]["code"], "NOT_SUPPORTED");
   // Its own values: control register 1's four ODRs and two RNG codes (datasheet: 2 G, 8 G).
+  EXPECT_EQ(listed[1]["at"], "2026-01-02T03:04:06.250Z");
   const auto device = daemon->get("/device");
   ASSERT_EQ(device.status, 200) << device.body;
   EXPECT_EQ(device.json()["supported"]["rates_hz"], json::parse("[10, 50, 100, 200]"));

@@ -466,9 +466,26 @@ TEST(UtcTime, FormatsInUtcWhateverTheLocalZone) {
   setenv("TZ", "XYZ-12:45", 1);  // POSIX form (no tzdata needed): local = UTC + 12:45
   tzset();
   EXPECT_EQ(utc_iso8601(time), "2026-06-12T08:30:00Z");
+  EXPECT_EQ(utc_iso8601_ms(time + std::chrono::microseconds(125900)), "2026-06-12T08:30:00.125Z");
   EXPECT_EQ(format_utc(time, "%Y%m%d-%H%M%S"), "20260612-083000");
   previous.empty() ? unsetenv("TZ") : setenv("TZ", previous.c_str(), 1);
   tzset();
+}
+
+// Both forms read back: whole seconds (sessions' times, self-tests in files written before the
+// milliseconds) and milliseconds; anything else is no time.
+TEST(UtcTime, ReadsBackWholeSecondsAndMillisecondsAndNothingElse) {
+  using std::chrono::milliseconds;
+  const auto whole = std::chrono::system_clock::from_time_t(1781253000);
+  EXPECT_EQ(parse_utc_iso8601("2026-06-12T08:30:00Z"), whole);
+  EXPECT_EQ(parse_utc_iso8601("2026-06-12T08:30:00.000Z"), whole);
+  EXPECT_EQ(parse_utc_iso8601("2026-06-12T08:30:00.999Z"), whole + milliseconds(999));
+  const auto ms = whole + milliseconds(7);
+  EXPECT_EQ(parse_utc_iso8601(utc_iso8601_ms(ms)), ms);
+  for (const char* text : {"2026-06-12T08:30:00", "2026-06-12T08:30:00.12Z",
+                           "2026-06-12T08:30:00.1234Z", "2026-06-12T08:30:00.12xZ",
+                           "2026-06-12T08:30:00Z ", "2026-06-12T08:30:00+01:00", "yesterday"})
+    EXPECT_FALSE(parse_utc_iso8601(text)) << text;
 }
 
 // A stop of magcald destroys the live fit while it waits for its next period: the wait must end
@@ -660,7 +677,9 @@ class RoutesOnSim {
 
 // A session takes a pending self-test run at most kPendingSelfTestMaxAge (10 min) before its
 // start, and one whose time is more than a minute ahead of the clock (the clock set back) not
-// at all: each row moves the wall clock between the self-test and POST /start.
+// at all: each row moves the wall clock between the self-test and POST /start. `at` holds the
+// milliseconds and the age is judged in whole ones, so the bound holds to the millisecond: a
+// run at 09:00:00.999 written as 09:00:00 would be judged 999 ms too old.
 TEST(DeviceRoutes, APendingSelfTestIsTakenOnlyWithinTenMinutesOfItsRun) {
   using namespace std::chrono_literals;
   static constexpr const char* kTooOld =
@@ -668,7 +687,7 @@ TEST(DeviceRoutes, APendingSelfTestIsTakenOnlyWithinTenMinutesOfItsRun) {
       "before its start; run it again";
   struct Row {
     const char* what;
-    std::chrono::seconds moved;  // the clock at POST /start, from the self-test's run
+    std::chrono::microseconds moved;  // the clock at POST /start, from the self-test's run
     bool taken;
   } const rows[] = {
       {"started at once", 0s, true},
@@ -676,10 +695,11 @@ TEST(DeviceRoutes, APendingSelfTestIsTakenOnlyWithinTenMinutesOfItsRun) {
       {"a second older than ten minutes", 10min + 1s, false},
       {"an hour old", 1h, false},
       {"its time a minute ahead of the clock", -1min, true},
-      {"its time more than a minute ahead of the clock", -1min - 1s, false},
+      {"its time a minute and a millisecond ahead of the clock", -1min - 1ms, false},
   };
-  // A whole second, as `at` is written: the age judged is the one the row moves by.
-  const auto ran = *parse_utc_iso8601("2026-03-02T09:00:00Z");
+  // 400 us into the millisecond 09:00:00.999: `at` keeps the millisecond, the row's clock at
+  // POST /start is judged by its own, 10min + 600us is 09:10:01.000.
+  const auto ran = *parse_utc_iso8601("2026-03-02T09:00:00.999Z") + 400us;
   // One daemon's parts per row; an ASSERT ends its row only.
   const auto judge = [&](const Row& row) {
     RoutesOnSim parts(ran);
@@ -687,7 +707,7 @@ TEST(DeviceRoutes, APendingSelfTestIsTakenOnlyWithinTenMinutesOfItsRun) {
         magcal::testing::wait_until([&] { return parts.identified(); }, std::chrono::seconds(20)));
     const auto tested = parts.routes().self_test();
     ASSERT_EQ(tested.status, 200) << tested.body.dump();
-    ASSERT_EQ(tested.body["at"], "2026-03-02T09:00:00Z");
+    ASSERT_EQ(tested.body["at"], "2026-03-02T09:00:00.999Z");
     ASSERT_FALSE(tested.body.contains("not_taken")) << tested.body.dump();
 
     parts.set_now(ran + row.moved);
@@ -733,6 +753,8 @@ TEST(SessionStore, LimitsStopWithTheirReason) {
   EXPECT_EQ(session["samples"], 50);
   EXPECT_EQ(storage::read_samples_csv(dir.path() / "sessions" / session["id"].get<std::string>() /
                                       "samples.csv")
+      {"ten minutes old and less than the next millisecond", 10min + 599us, true},
+      {"a millisecond older than ten minutes", 10min + 600us, false},
                 .samples.size(),
             50u);
 
