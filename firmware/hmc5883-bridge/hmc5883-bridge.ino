@@ -41,8 +41,8 @@ enum class Sensor : uint8_t {
   qmc5883l,  // a QMC5883L at 0x0D
 };
 
-const uint32_t kSerialBaud = 115200;     // 200 frames/s * 16 bytes = 3200 B/s, a third of the line
-const uint32_t kDetectEveryMs = 250;     // also the heartbeat period
+const uint32_t kSerialBaud = 115200;  // 200 frames/s * 16 bytes = 3200 B/s, a third of the line
+const uint32_t kDetectEveryMs = MAGCAL_HEARTBEAT_PERIOD_MS;  // a heartbeat each time
 const uint32_t kSilentForUs = 250000UL;  // a chip that long without an ACK is unplugged
 const uint8_t kLedPin = LED_BUILTIN;
 // identify's firmware version: 1.0 is the first with commands.

@@ -35,6 +35,8 @@
  * sequence number is the one the next measurement will carry (a heartbeat is not a reading, so
  * it neither advances nor checks the count). */
 #define MAGCAL_CHIP_NONE 0xFFu
+/* How often a bridge with no sensor sends a heartbeat (and looks for a sensor again), in ms. */
+#define MAGCAL_HEARTBEAT_PERIOD_MS 250u
 
 /* HMC5883L overflow: an axis reads -4096 when its ADC over/underflows (datasheet, data output
  * registers). */
