@@ -81,6 +81,8 @@ void DeviceReader::start() {
     error_.reset();
     refused_ = {};
     sensor_losses_ = 0;
+    last_heard_at_.reset();
+    silences_ = 0;
   }
   ever_connected_ = true;
   decoder_ = protocol::make_decoder(decoder_options());
@@ -147,6 +149,8 @@ void DeviceReader::try_open() {
     error_.reset();
     refused_ = {};
     sensor_losses_ = 0;
+    last_heard_at_.reset();
+    silences_ = 0;
   }
   log::info("device " + config_.display_path + (ever_connected_ ? " reconnected" : " connected"));
   ever_connected_ = true;
@@ -204,9 +208,21 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
     } else if (after.heartbeats > before.heartbeats) {
       sensor = SensorState::none;
     }
+    // Anything the bridge sent that was more than noise.
+    const bool heard = !acks_.empty() || after.frames_ok > before.frames_ok ||
+                       after.overflow > before.overflow || after.heartbeats > before.heartbeats ||
+                       after.lines_ignored > before.lines_ignored;
     SensorState was = SensorState::unknown;
+    bool silent = false;
     {
       std::lock_guard lock(status_mutex_);
+      if (heard) {
+        // Read under the lock, so unit_epoch() never sees a silence this read then undoes.
+        const auto heard_at = Clock::now();
+        silent = last_heard_at_ && heard_at - *last_heard_at_ > kSilentAfter;
+        if (silent) ++silences_;
+        last_heard_at_ = heard_at;
+      }
       current_counters_ = after;
       // Every byte read, acks too, also while they are taken out of the decoder's stream.
       current_counters_.bytes_in = ack_parser_.counters().bytes_in;
@@ -233,6 +249,9 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
       log::warning("device " + config_.display_path + ": bridge connected, no sensor");
     if (sensor == SensorState::present && was == SensorState::none)
       log::info("device " + config_.display_path + ": sensor found");
+    if (silent)
+      log::warning("device " + config_.display_path + ": the bridge sent nothing for over " +
+                   std::to_string(kSilentAfter.count()) + " ms, connected all along");
     if (!samples_.empty()) {
       track_gain(samples_);
       store_.add_samples(samples_, protocol::output_units(decoder_options(), decoder_->format()),
@@ -598,7 +617,9 @@ std::optional<protocol::BridgeIdentity> DeviceReader::identity() const {
 std::optional<UnitEpoch> DeviceReader::unit_epoch() const {
   std::lock_guard lock(status_mutex_);
   if (!connected_) return std::nullopt;
-  return UnitEpoch{connection_, sensor_losses_};
+  // A silence still going on counts now, as it will once the next frame ends it.
+  const bool silent_now = last_heard_at_ && Clock::now() - *last_heard_at_ > kSilentAfter;
+  return UnitEpoch{connection_, sensor_losses_, silences_ + (silent_now ? 1u : 0u)};
 }
 
 bool DeviceReader::commands_unanswered() const {

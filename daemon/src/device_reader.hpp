@@ -26,6 +26,7 @@
 #include "magcal/chip_source.hpp"
 #include "magcal/protocol/command.hpp"
 #include "magcal/protocol/decoder.hpp"
+#include "magcal/protocol/frame.h"
 #include "session_store.hpp"
 
 namespace magcal::daemon {
@@ -74,12 +75,15 @@ struct DeviceStatus {
   protocol::DecoderCounters counters;  // cumulative over all connections
 };
 
-// Which unit is behind the bridge, as far as magcald can tell: the connection open now and how
+// Which unit is behind the bridge, as far as magcald can tell: the connection open now, how
 // many times its sensor went away on it (heartbeats in place of readings: unplugged from a live
-// bridge). Another value means another unit may be there, so a self-test is of one epoch.
+// bridge) and how many times the bridge went silent on it (kSilentAfter without a frame, the one
+// going on now included). Another value means another unit may be there, so a self-test is of
+// one epoch.
 struct UnitEpoch {
   std::uint64_t connection = 0;
   std::uint64_t sensor_losses = 0;
+  std::uint64_t silences = 0;
   bool operator==(const UnitEpoch&) const = default;
 };
 
@@ -107,6 +111,13 @@ struct GainChange {
 class DeviceReader {
  public:
   using Clock = std::chrono::steady_clock;
+
+  // A bridge that sent no frame at all for longer than this (no reading, no heartbeat, no
+  // answer) was silent: hung, resetting, or stalled while its sensor was swapped, which neither
+  // a disconnect nor heartbeats show. The firmware sends a frame at least every heartbeat period
+  // (MAGCAL_HEARTBEAT_PERIOD_MS, 250 ms) but once: a chip that stops answering is given 250 ms,
+  // and the first heartbeat comes a period after that, ~500 ms without a frame. Twice that.
+  static constexpr std::chrono::milliseconds kSilentAfter{4 * MAGCAL_HEARTBEAT_PERIOD_MS};
 
   DeviceReader(boost::asio::io_context& io, DeviceConfig config, SessionStore& store);
   ~DeviceReader();
@@ -245,6 +256,11 @@ class DeviceReader {
   std::optional<protocol::Chip> frame_chip_;    // chip id of this connection's last binary frame
   SensorState sensor_ = SensorState::unknown;
   std::uint64_t sensor_losses_ = 0;  // on this connection: how often sensor_ became none
+  // This connection's last read that held a frame of any kind (or a recognised line), and how
+  // many gaps between two such reads were longer than kSilentAfter. Before the first frame the
+  // bridge may be booting (an open resets many boards); no self-test is made before it.
+  std::optional<Clock::time_point> last_heard_at_;
+  std::uint64_t silences_ = 0;
   std::optional<protocol::BridgeIdentity> identity_;
   bool commands_unanswered_ = false;
   std::vector<GainChange> gain_changes_;

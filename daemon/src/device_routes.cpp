@@ -164,6 +164,13 @@ constexpr const char* kDisconnected =
 constexpr const char* kSensorLost =
     "the bridge lost its sensor after it: the unit on the bridge may be another now";
 
+const std::string& silent_reason() {
+  static const std::string why = "the bridge went silent after it (nothing for over " +
+                                 std::to_string(DeviceReader::kSilentAfter.count()) +
+                                 " ms): the unit on the bridge may be another now";
+  return why;
+}
+
 bool marked(const json& test) {
   return test.contains("not_taken");
 }
@@ -217,6 +224,8 @@ bool DeviceRoutes::expire_pending_locked() {
       why = kDisconnected;
     } else if (now_epoch->sensor_losses != pending_epoch_->sensor_losses) {
       why = kSensorLost;
+    } else if (now_epoch->silences != pending_epoch_->silences) {
+      why = silent_reason();
     } else {
       // A time ahead of now (the clock was set back) cannot be told from an old one either.
       const auto at = parse_utc_iso8601(test.value("at", std::string()));

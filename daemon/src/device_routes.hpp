@@ -4,8 +4,9 @@
 // serial read loop never waits for it. A self-test is kept with the session collecting when it
 // ran; one run while none collects is the device's pending self-test
 // (<state-dir>/pending_selftest.json) until the next session started on the same bridge takes
-// it, if the unit is still the one tested (same connection, sensor never lost, at most
-// kPendingSelfTestMaxAge old); else it is kept marked `not_taken` with why, and never taken.
+// it, if the unit is still the one tested (same connection, sensor never lost, the bridge never
+// silent, at most kPendingSelfTestMaxAge old); else it is kept marked `not_taken` with why, and
+// never taken.
 // Both files are read back at start; a session's is only appended to.
 #pragma once
 

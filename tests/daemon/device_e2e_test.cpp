@@ -552,6 +552,7 @@ TEST(DeviceApi, APendingSelfTestIsNotTakenByASessionAfterAnUnplugAndReplug) {
 // A bridge played on a pty by a thread of the test, its sensor one the test can pull and plug
 // back while the bridge stays connected: the simulator's readings and answers to commands, and
 // while the sensor is out, the firmware's heartbeats in place of readings (protocol/FORMAT.md).
+// It can also go silent, the port open: a hung microcontroller reads and sends nothing.
 class BridgeWithPluggableSensor {
  public:
   BridgeWithPluggableSensor() : simulator_(options()), thread_([this] { run(); }) {}
@@ -564,6 +565,7 @@ class BridgeWithPluggableSensor {
 
   const std::string& slave_path() const { return pty_.slave_path(); }
   void set_sensor(bool present) { sensor_present_ = present; }
+  void set_silent(bool silent) { silent_ = silent; }
 
  private:
   static magcal::sim::SimOptions options() {
@@ -580,6 +582,10 @@ class BridgeWithPluggableSensor {
       struct pollfd ready {};
       ready.fd = pty_.master_fd();
       ready.events = POLLIN;
+      if (silent_) {
+        ::poll(nullptr, 0, 10);  // the bridge's own pace; what magcald writes waits in the pty
+        continue;
+      }
       if (::poll(&ready, 1, 10) == 1 && (ready.revents & POLLIN) != 0) {
         std::uint8_t buffer[256];
         const ssize_t n = ::read(pty_.master_fd(), buffer, sizeof buffer);
@@ -601,6 +607,7 @@ class BridgeWithPluggableSensor {
   PtyPair pty_;
   magcal::sim::BridgeSimulator simulator_;
   std::atomic<bool> sensor_present_{true};
+  std::atomic<bool> silent_{false};
   std::atomic<bool> running_{true};
   std::thread thread_;  // last: it uses the members above
 };
@@ -647,6 +654,69 @@ TEST(DeviceApi, APendingSelfTestIsNotTakenByASessionAfterTheBridgeLostItsSensor)
   EXPECT_EQ(device.json()["pending_self_tests"], json::array({expected})) << device.body;
   EXPECT_EQ(read_json(daemon->state_dir() / "pending_selftest.json")["self_tests"],
             json::array({expected}));
+}
+
+// A bridge that stays open but sends nothing (hung, reset-looping, its sensor perhaps swapped
+// meanwhile) is neither a disconnect nor a lost sensor, yet the unit may be another after it: a
+// session started after the silence, or during it, does not take the self-test made before.
+TEST(DeviceApi, APendingSelfTestIsNotTakenByASessionAfterTheBridgeWentSilent) {
+  const std::string why =
+      "the bridge went silent after it (nothing for over 1000 ms): the unit on the bridge may be "
+      "another now";
+  const auto judge = [&](bool started_while_silent) {
+    BridgeWithPluggableSensor bridge;
+    // stale once no sample came for 2 s: longer than the 1000 ms that make a silence.
+    auto daemon =
+        start_daemon({"--device", bridge.slave_path(), "--format", "binary", "--stale-after", "2"});
+    const auto stale = [&] { return daemon->status()["device"]["stale"] == true; };
+    ASSERT_TRUE(wait_until(
+        [&] { return bridge_known(*daemon) && sensor_state(*daemon) == "present"; }, 20s))
+        << daemon->log_text();
+    const auto passed = daemon->post("/selftest");
+    ASSERT_EQ(passed.status, 200) << passed.body;
+    ASSERT_FALSE(passed.json().contains("not_taken")) << passed.body;
+    const fs::path pending = daemon->state_dir() / "pending_selftest.json";
+    json expected = passed.json();
+    expected["not_taken"] = why;
+
+    bridge.set_silent(true);
+    ASSERT_TRUE(wait_until(stale, 20s)) << daemon->log_text();
+    std::string id;
+    if (started_while_silent) {
+      const auto started = daemon->post("/start", "{}");
+      ASSERT_EQ(started.status, 201) << started.body;
+      id = started.json()["id"];
+      // Judged at the start, before the silence ended: /device waits for the bridge, the file not.
+      EXPECT_EQ(read_json(pending)["self_tests"], json::array({expected}));
+    }
+    bridge.set_silent(false);
+    ASSERT_TRUE(wait_until([&] { return !stale(); }, 20s)) << daemon->log_text();
+    const json status = daemon->status();
+    EXPECT_EQ(status["device"]["connected"], true);
+    EXPECT_EQ(status["device"]["reconnects"], 0)
+        << "the silence must be the bridge's, not the port's";
+    EXPECT_EQ(status["device"]["sensor"], "present");
+    EXPECT_EQ(status["counters"]["heartbeats"], 0) << "no sensor was lost";
+    EXPECT_NE(daemon->log_text().find(": the bridge sent nothing for over 1000 ms, connected all "
+                                      "along"),
+              std::string::npos)
+        << daemon->log_text();
+    if (!started_while_silent) {
+      const auto started = daemon->post("/start", "{}");
+      ASSERT_EQ(started.status, 201) << started.body;
+      id = started.json()["id"];
+    }
+    EXPECT_FALSE(fs::exists(daemon->state_dir() / "sessions" / id / "selftest.json"));
+    const auto device = daemon->get("/device");
+    ASSERT_EQ(device.status, 200) << device.body;
+    EXPECT_EQ(device.json()["self_tests"], json::array()) << device.body;
+    EXPECT_EQ(device.json()["pending_self_tests"], json::array({expected})) << device.body;
+    EXPECT_EQ(read_json(pending)["self_tests"], json::array({expected}));
+  };
+  for (const bool started_while_silent : {false, true}) {
+    SCOPED_TRACE(started_while_silent ? "started while silent" : "started after the silence");
+    judge(started_while_silent);
+  }
 }
 
 // Only the newest kMaxPendingSelfTests (10) pending self-tests are kept: the file is rewritten
@@ -862,6 +932,7 @@ TEST(DeviceApi, AnEntryOfASelftestFileThatIsNoSelfTestIsSkippedAndTheFileSetAsid
   const json listed = daemon.get("/device").json()["pending_self_tests"];
   ASSERT_EQ(listed.size(), 2u) << listed.dump();
   EXPECT_EQ(listed[0]["at"], "2026-01-02T03:04:05Z");
+  EXPECT_EQ(listed[1]["at"], "2026-01-02T03:04:06.250Z");
   const std::string log = daemon.log_text();
   for (const char* line : {": self-test 1 of 5 skipped: no 'chip'",
                            ": self-test 3 of 5 skipped: 'at' is not a UTC time",
@@ -932,7 +1003,6 @@ TEST(DeviceApi, Qmc5883lSelfTestIsNotSupported) {
   EXPECT_EQ(reply.status, 501) << reply.body;
   EXPECT_EQ(reply.json()["error"]["code"], "NOT_SUPPORTED");
   // Its own values: control register 1's four ODRs and two RNG codes (datasheet: 2 G, 8 G).
-  EXPECT_EQ(listed[1]["at"], "2026-01-02T03:04:06.250Z");
   const auto device = daemon->get("/device");
   ASSERT_EQ(device.status, 200) << device.body;
   EXPECT_EQ(device.json()["supported"]["rates_hz"], json::parse("[10, 50, 100, 200]"));

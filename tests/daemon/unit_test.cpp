@@ -572,6 +572,66 @@ TEST(DeviceReader, ACommandQueuedWhenTheReaderStopsEndsAtOnceAndNoneCanBeQueuedA
   EXPECT_TRUE(commands_written(pty).empty());
 }
 
+namespace {
+
+// One HMC5883L reading as a bridge frames it.
+std::vector<std::uint8_t> hmc_frame(std::uint16_t sequence) {
+  std::uint8_t registers[6];
+  magcal_pack_registers(registers, MAGCAL_CHIP_HMC5883L, 100, 200, 300);
+  std::vector<std::uint8_t> bytes(MAGCAL_FRAME_SIZE);
+  magcal_frame_encode(bytes.data(), sequence, MAGCAL_CHIP_HMC5883L, 1, registers);
+  return bytes;
+}
+
+}  // namespace
+
+// A bridge that stays open and sends nothing for longer than kSilentAfter moves the unit epoch
+// on: while the silence goes on, and once its end is seen, by one silence in all, so a test made
+// before it is of another epoch whether it is judged during the silence or after.
+TEST(DeviceReader, ASilenceOfTheBridgeIsOneMoreSilenceOfItsUnitEpochDuringItAndAfter) {
+  const TempDir dir("magcald-unit");
+  SessionStore store(dir.path());
+  store.load();
+  magcal::testing::PtyPair pty;
+  DeviceConfig config;
+  config.path = config.display_path = pty.slave_path();
+  config.format = magcal::protocol::Format::binary;
+  boost::asio::io_context io;
+  DeviceReader device(io, config, store);
+  device.start();
+  ASSERT_TRUE(device.status().connected) << device.status().error.value_or("");
+  const auto run_until = [&](auto condition) {
+    return magcal::testing::wait_until(
+        [&] {
+          io.run_one_for(std::chrono::milliseconds(10));
+          return condition();
+        },
+        std::chrono::seconds(20));
+  };
+  const auto frames = [&] { return device.status().counters.frames_ok; };
+  const auto silences = [&] { return device.unit_epoch().value_or(UnitEpoch{}).silences; };
+  pty.write(hmc_frame(0));
+  ASSERT_TRUE(run_until([&] { return frames() == 1; }));
+  const UnitEpoch heard = *device.unit_epoch();
+  EXPECT_EQ(heard.silences, 0u);
+
+  ASSERT_TRUE(run_until([&] { return silences() == 1; })) << "the silence going on never counted";
+  pty.write(hmc_frame(1));
+  ASSERT_TRUE(run_until([&] { return frames() == 2; }));
+  const UnitEpoch after = *device.unit_epoch();
+  EXPECT_EQ(after.silences, 1u) << "the frame that ends the silence counted it a second time";
+  EXPECT_EQ(after.connection, heard.connection);
+  EXPECT_EQ(after.sensor_losses, heard.sensor_losses);
+  // A heartbeat is heard too: the next silence counts from it, so frames of any kind at a
+  // bridge's pace never add one.
+  std::vector<std::uint8_t> heartbeat(MAGCAL_FRAME_SIZE);
+  magcal_heartbeat_encode(heartbeat.data(), 2);
+  pty.write(heartbeat);
+  ASSERT_TRUE(run_until([&] { return device.status().counters.heartbeats == 1; }));
+  EXPECT_EQ(device.unit_epoch()->silences, 1u);
+  device.stop();
+}
+
 // Unplugged and plugged in again at the same path: a command asked in between belongs to no
 // connection, so it ends at once, and the device plugged in next gets only its own identify.
 TEST(DeviceReader, ACommandAskedWhileUnpluggedEndsAtOnceAndIsNotWrittenToTheNextDevice) {
@@ -692,6 +752,8 @@ TEST(DeviceRoutes, APendingSelfTestIsTakenOnlyWithinTenMinutesOfItsRun) {
   } const rows[] = {
       {"started at once", 0s, true},
       {"ten minutes old", 10min, true},
+      {"ten minutes old and less than the next millisecond", 10min + 599us, true},
+      {"a millisecond older than ten minutes", 10min + 600us, false},
       {"a second older than ten minutes", 10min + 1s, false},
       {"an hour old", 1h, false},
       {"its time a minute ahead of the clock", -1min, true},
@@ -753,8 +815,6 @@ TEST(SessionStore, LimitsStopWithTheirReason) {
   EXPECT_EQ(session["samples"], 50);
   EXPECT_EQ(storage::read_samples_csv(dir.path() / "sessions" / session["id"].get<std::string>() /
                                       "samples.csv")
-      {"ten minutes old and less than the next millisecond", 10min + 599us, true},
-      {"a millisecond older than ten minutes", 10min + 600us, false},
                 .samples.size(),
             50u);
 
