@@ -164,6 +164,13 @@ constexpr const char* kDisconnected =
 constexpr const char* kSensorLost =
     "the bridge lost its sensor after it: the unit on the bridge may be another now";
 
+const std::string& silent_reason() {
+  static const std::string why = "the bridge went silent after it (nothing for over " +
+                                 std::to_string(DeviceReader::kSilentAfter.count()) +
+                                 " ms): the unit on the bridge may be another now";
+  return why;
+}
+
 bool marked(const json& test) {
   return test.contains("not_taken");
 }
@@ -207,7 +214,8 @@ bool DeviceRoutes::settle_loaded_pending_locked(std::size_t loaded) {
 
 bool DeviceRoutes::expire_pending_locked() {
   const std::optional<UnitEpoch> now_epoch = device_.unit_epoch();
-  const auto now = now_();
+  // In whole milliseconds, as `at` is written: the bound then holds to the millisecond.
+  const auto now = std::chrono::floor<std::chrono::milliseconds>(now_());
   bool changed = false;
   for (json& test : pending_.list) {
     if (marked(test)) continue;
@@ -216,6 +224,8 @@ bool DeviceRoutes::expire_pending_locked() {
       why = kDisconnected;
     } else if (now_epoch->sensor_losses != pending_epoch_->sensor_losses) {
       why = kSensorLost;
+    } else if (now_epoch->silences != pending_epoch_->silences) {
+      why = silent_reason();
     } else {
       // A time ahead of now (the clock was set back) cannot be told from an old one either.
       const auto at = parse_utc_iso8601(test.value("at", std::string()));
@@ -481,7 +491,7 @@ Reply DeviceRoutes::self_test() {
                                   ? status["session"].value("id", std::string())
                                   : std::string();
   json out = {{"chip", "hmc5883l"},
-              {"at", utc_iso8601(now_())},
+              {"at", utc_iso8601_ms(now_())},
               {"session_id", session.empty() ? json(nullptr) : json(session)},
               {"bridge", device_identity_json(identify_device(device_.status().path, "/", "/"))},
               {"gain_code", reading->gain_code},

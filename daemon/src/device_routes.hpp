@@ -4,8 +4,9 @@
 // serial read loop never waits for it. A self-test is kept with the session collecting when it
 // ran; one run while none collects is the device's pending self-test
 // (<state-dir>/pending_selftest.json) until the next session started on the same bridge takes
-// it, if the unit is still the one tested (same connection, sensor never lost, at most
-// kPendingSelfTestMaxAge old); else it is kept marked `not_taken` with why, and never taken.
+// it, if the unit is still the one tested (same connection, sensor never lost, the bridge never
+// silent, at most kPendingSelfTestMaxAge old); else it is kept marked `not_taken` with why, and
+// never taken.
 // Both files are read back at start; a session's is only appended to.
 #pragma once
 
@@ -42,8 +43,8 @@ class DeviceRoutes {
   // rewritten and fsynced per test.
   static constexpr std::size_t kMaxPendingSelfTests = 10;
 
-  // The UTC time now: a self-test's `at` and the time its age is judged by. A test moves it to
-  // judge kPendingSelfTestMaxAge without waiting ten minutes.
+  // The UTC time now: a self-test's `at` (to the millisecond) and the time its age is judged
+  // by. A test moves it to judge kPendingSelfTestMaxAge without waiting ten minutes.
   using WallClock = std::function<std::chrono::system_clock::time_point()>;
 
   // Reads the pending self-tests and the latest session's self-tests from `state_dir` (after

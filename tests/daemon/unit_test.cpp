@@ -491,9 +491,26 @@ TEST(UtcTime, FormatsInUtcWhateverTheLocalZone) {
   setenv("TZ", "XYZ-12:45", 1);  // POSIX form (no tzdata needed): local = UTC + 12:45
   tzset();
   EXPECT_EQ(utc_iso8601(time), "2026-06-12T08:30:00Z");
+  EXPECT_EQ(utc_iso8601_ms(time + std::chrono::microseconds(125900)), "2026-06-12T08:30:00.125Z");
   EXPECT_EQ(format_utc(time, "%Y%m%d-%H%M%S"), "20260612-083000");
   previous.empty() ? unsetenv("TZ") : setenv("TZ", previous.c_str(), 1);
   tzset();
+}
+
+// Both forms read back: whole seconds (sessions' times, self-tests in files written before the
+// milliseconds) and milliseconds; anything else is no time.
+TEST(UtcTime, ReadsBackWholeSecondsAndMillisecondsAndNothingElse) {
+  using std::chrono::milliseconds;
+  const auto whole = std::chrono::system_clock::from_time_t(1781253000);
+  EXPECT_EQ(parse_utc_iso8601("2026-06-12T08:30:00Z"), whole);
+  EXPECT_EQ(parse_utc_iso8601("2026-06-12T08:30:00.000Z"), whole);
+  EXPECT_EQ(parse_utc_iso8601("2026-06-12T08:30:00.999Z"), whole + milliseconds(999));
+  const auto ms = whole + milliseconds(7);
+  EXPECT_EQ(parse_utc_iso8601(utc_iso8601_ms(ms)), ms);
+  for (const char* text : {"2026-06-12T08:30:00", "2026-06-12T08:30:00.12Z",
+                           "2026-06-12T08:30:00.1234Z", "2026-06-12T08:30:00.12xZ",
+                           "2026-06-12T08:30:00Z ", "2026-06-12T08:30:00+01:00", "yesterday"})
+    EXPECT_FALSE(parse_utc_iso8601(text)) << text;
 }
 
 // A stop of magcald destroys the live fit while it waits for its next period: the wait must end
@@ -578,6 +595,66 @@ TEST(DeviceReader, ACommandQueuedWhenTheReaderStopsEndsAtOnceAndNoneCanBeQueuedA
   EXPECT_EQ(late.get().outcome, CommandResult::Outcome::stopping);
   io.poll();  // the posted command runs now: it is ended already and is not sent
   EXPECT_TRUE(commands_written(pty).empty());
+}
+
+namespace {
+
+// One HMC5883L reading as a bridge frames it.
+std::vector<std::uint8_t> hmc_frame(std::uint16_t sequence) {
+  std::uint8_t registers[6];
+  magcal_pack_registers(registers, MAGCAL_CHIP_HMC5883L, 100, 200, 300);
+  std::vector<std::uint8_t> bytes(MAGCAL_FRAME_SIZE);
+  magcal_frame_encode(bytes.data(), sequence, MAGCAL_CHIP_HMC5883L, 1, registers);
+  return bytes;
+}
+
+}  // namespace
+
+// A bridge that stays open and sends nothing for longer than kSilentAfter moves the unit epoch
+// on: while the silence goes on, and once its end is seen, by one silence in all, so a test made
+// before it is of another epoch whether it is judged during the silence or after.
+TEST(DeviceReader, ASilenceOfTheBridgeIsOneMoreSilenceOfItsUnitEpochDuringItAndAfter) {
+  const TempDir dir("magcald-unit");
+  SessionStore store(dir.path());
+  store.load();
+  magcal::testing::PtyPair pty;
+  DeviceConfig config;
+  config.path = config.display_path = pty.slave_path();
+  config.format = magcal::protocol::Format::binary;
+  boost::asio::io_context io;
+  DeviceReader device(io, config, store);
+  device.start();
+  ASSERT_TRUE(device.status().connected) << device.status().error.value_or("");
+  const auto run_until = [&](auto condition) {
+    return magcal::testing::wait_until(
+        [&] {
+          io.run_one_for(std::chrono::milliseconds(10));
+          return condition();
+        },
+        std::chrono::seconds(20));
+  };
+  const auto frames = [&] { return device.status().counters.frames_ok; };
+  const auto silences = [&] { return device.unit_epoch().value_or(UnitEpoch{}).silences; };
+  pty.write(hmc_frame(0));
+  ASSERT_TRUE(run_until([&] { return frames() == 1; }));
+  const UnitEpoch heard = *device.unit_epoch();
+  EXPECT_EQ(heard.silences, 0u);
+
+  ASSERT_TRUE(run_until([&] { return silences() == 1; })) << "the silence going on never counted";
+  pty.write(hmc_frame(1));
+  ASSERT_TRUE(run_until([&] { return frames() == 2; }));
+  const UnitEpoch after = *device.unit_epoch();
+  EXPECT_EQ(after.silences, 1u) << "the frame that ends the silence counted it a second time";
+  EXPECT_EQ(after.connection, heard.connection);
+  EXPECT_EQ(after.sensor_losses, heard.sensor_losses);
+  // A heartbeat is heard too: the next silence counts from it, so frames of any kind at a
+  // bridge's pace never add one.
+  std::vector<std::uint8_t> heartbeat(MAGCAL_FRAME_SIZE);
+  magcal_heartbeat_encode(heartbeat.data(), 2);
+  pty.write(heartbeat);
+  ASSERT_TRUE(run_until([&] { return device.status().counters.heartbeats == 1; }));
+  EXPECT_EQ(device.unit_epoch()->silences, 1u);
+  device.stop();
 }
 
 // Unplugged and plugged in again at the same path: a command asked in between belongs to no
@@ -681,7 +758,9 @@ class RoutesOnSim {
 
 // A session takes a pending self-test run at most kPendingSelfTestMaxAge (10 min) before its
 // start, and one whose time is more than a minute ahead of the clock (the clock set back) not
-// at all: each row moves the wall clock between the self-test and POST /start.
+// at all: each row moves the wall clock between the self-test and POST /start. `at` holds the
+// milliseconds and the age is judged in whole ones, so the bound holds to the millisecond: a
+// run at 09:00:00.999 written as 09:00:00 would be judged 999 ms too old.
 TEST(DeviceRoutes, APendingSelfTestIsTakenOnlyWithinTenMinutesOfItsRun) {
   using namespace std::chrono_literals;
   static constexpr const char* kTooOld =
@@ -689,18 +768,21 @@ TEST(DeviceRoutes, APendingSelfTestIsTakenOnlyWithinTenMinutesOfItsRun) {
       "before its start; run it again";
   struct Row {
     const char* what;
-    std::chrono::seconds moved;  // the clock at POST /start, from the self-test's run
+    std::chrono::microseconds moved;  // the clock at POST /start, from the self-test's run
     bool taken;
   } const rows[] = {
       {"started at once", 0s, true},
       {"ten minutes old", 10min, true},
+      {"ten minutes old and less than the next millisecond", 10min + 599us, true},
+      {"a millisecond older than ten minutes", 10min + 600us, false},
       {"a second older than ten minutes", 10min + 1s, false},
       {"an hour old", 1h, false},
       {"its time a minute ahead of the clock", -1min, true},
-      {"its time more than a minute ahead of the clock", -1min - 1s, false},
+      {"its time a minute and a millisecond ahead of the clock", -1min - 1ms, false},
   };
-  // A whole second, as `at` is written: the age judged is the one the row moves by.
-  const auto ran = *parse_utc_iso8601("2026-03-02T09:00:00Z");
+  // 400 us into the millisecond 09:00:00.999: `at` keeps the millisecond, the row's clock at
+  // POST /start is judged by its own, 10min + 600us is 09:10:01.000.
+  const auto ran = *parse_utc_iso8601("2026-03-02T09:00:00.999Z") + 400us;
   // One daemon's parts per row; an ASSERT ends its row only.
   const auto judge = [&](const Row& row) {
     RoutesOnSim parts(ran);
@@ -708,7 +790,7 @@ TEST(DeviceRoutes, APendingSelfTestIsTakenOnlyWithinTenMinutesOfItsRun) {
         magcal::testing::wait_until([&] { return parts.identified(); }, std::chrono::seconds(20)));
     const auto tested = parts.routes().self_test();
     ASSERT_EQ(tested.status, 200) << tested.body.dump();
-    ASSERT_EQ(tested.body["at"], "2026-03-02T09:00:00Z");
+    ASSERT_EQ(tested.body["at"], "2026-03-02T09:00:00.999Z");
     ASSERT_FALSE(tested.body.contains("not_taken")) << tested.body.dump();
 
     parts.set_now(ran + row.moved);
