@@ -87,6 +87,23 @@ TEST_F(HttpServerTest, TokenVariantsAreRefused) {
             200);
 }
 
+// A wrong scheme is not a wrong token: the message names the scheme and the one wanted.
+TEST_F(HttpServerTest, AnotherAuthorizationSchemeIsNamedNotCalledAWrongToken) {
+  ServerOptions options;
+  options.token = kToken;
+  RunningServer server(service, options);
+  const HttpReply basic =
+      http(server.port(), "GET", "/status", {}, {"Authorization: Basic dXNlcjpwYXNz"});
+  expect_json_error(basic, 401, "UNAUTHORIZED");
+  EXPECT_EQ(basic.json()["error"]["message"],
+            "Authorization scheme 'Basic' is not Bearer: this server needs Authorization: Bearer "
+            "<token>");
+  const HttpReply wrong =
+      http(server.port(), "GET", "/status", {}, {"Authorization: Bearer not-the-token"});
+  EXPECT_EQ(wrong.json()["error"]["message"], "wrong bearer token");
+  EXPECT_EQ(service.count("status"), 0U);
+}
+
 TEST(BearerToken, ComparesWholeTokens) {
   EXPECT_TRUE(bearer_token_matches("Bearer abc", "abc"));
   EXPECT_TRUE(bearer_token_matches("BEARER abc", "abc"));
@@ -146,6 +163,9 @@ TEST(ServerConfig, RefusesNonLoopbackWithoutToken) {
     EXPECT_NO_THROW(HttpServer(service, options)) << host;
     EXPECT_TRUE(is_loopback_host(host)) << host;
   }
+  // Host names are case-insensitive.
+  EXPECT_TRUE(is_loopback_host("LOCALHOST"));
+  EXPECT_TRUE(is_loopback_host("LocalHost"));
   EXPECT_FALSE(is_loopback_host("128.0.0.1"));
   EXPECT_FALSE(is_loopback_host("::2"));
   ServerOptions empty_token;
@@ -353,6 +373,20 @@ TEST_F(HttpServerTest, ForeignOriginAndHostAreRefused) {
                "\r\nConnection: close\r\n\r\n");
   expect_json_error(rebound.read_reply(), 403, "FORBIDDEN");
   EXPECT_EQ(service.count("stop") + service.count("status"), 0U);
+}
+
+TEST_F(HttpServerTest, AHostNameInCapitalsIsStillThisServer) {
+  RunningServer server(service, {});
+  for (const std::string& host :
+       {std::string("LOCALHOST"), "LocalHost:" + std::to_string(server.port())}) {
+    SCOPED_TRACE(host);
+    RawConnection conn(server.port());
+    conn.send("GET /status HTTP/1.1\r\nHost: " + host + "\r\nOrigin: http://" + host +
+              "\r\nConnection: close\r\n\r\n");
+    const HttpReply reply = conn.read_reply();
+    EXPECT_EQ(reply.status, 200) << reply.body;
+  }
+  EXPECT_EQ(service.count("status"), 2U);
 }
 
 std::string read_file(const std::filesystem::path& path) {

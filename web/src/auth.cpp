@@ -22,7 +22,11 @@ Reply error_reply(int status, const std::string& code, const std::string& messag
 }
 
 bool is_loopback_host(const std::string& host) {
-  if (host == "localhost" || host == "ip6-localhost") return true;
+  // Host names are case-insensitive (RFC 9110 §4.2.3): "LOCALHOST" is localhost.
+  std::string name = host;
+  std::transform(name.begin(), name.end(), name.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  if (name == "localhost" || name == "ip6-localhost") return true;
   in_addr v4{};
   if (::inet_pton(AF_INET, host.c_str(), &v4) == 1) {
     return (ntohl(v4.s_addr) >> 24) == 127;  // 127.0.0.0/8
@@ -38,13 +42,24 @@ bool is_loopback_host(const std::string& host) {
   return false;  // any other name may resolve to anything
 }
 
+std::string_view authorization_scheme(std::string_view authorization) {
+  return authorization.substr(0, authorization.find_first_of(" \t"));
+}
+
+bool is_bearer_scheme(std::string_view authorization) {
+  constexpr std::string_view bearer = "bearer";
+  const std::string_view scheme = authorization_scheme(authorization);
+  return scheme.size() == bearer.size() &&
+         std::equal(scheme.begin(), scheme.end(), bearer.begin(), [](char a, char b) {
+           return std::tolower(static_cast<unsigned char>(a)) == b;
+         });
+}
+
 bool bearer_token_matches(std::string_view authorization, std::string_view token) {
-  if (token.empty()) return false;
   constexpr std::string_view scheme = "bearer ";
-  if (authorization.size() < scheme.size()) return false;
-  for (std::size_t i = 0; i < scheme.size(); ++i) {
-    const auto c = static_cast<unsigned char>(authorization[i]);
-    if (std::tolower(c) != scheme[i]) return false;
+  if (token.empty() || !is_bearer_scheme(authorization) || authorization.size() < scheme.size() ||
+      authorization[scheme.size() - 1] != ' ') {
+    return false;
   }
   std::string_view given = authorization.substr(scheme.size());
   while (!given.empty() && (given.front() == ' ' || given.front() == '\t')) given.remove_prefix(1);

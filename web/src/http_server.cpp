@@ -666,6 +666,15 @@ bool HttpServer::Impl::authorized(const Request& req, Response& res) const {
     std::lock_guard lock(token_mutex);
     token = *options.token;
   }
+  if (!is_bearer_scheme(header)) {
+    // Named so that Basic (or a token without its scheme) is told apart from a wrong token.
+    const std::string_view scheme = authorization_scheme(header).substr(0, 32);
+    set_error(res, HttpError::unauthorized,
+              "Authorization scheme '" + printable(scheme) +
+                  "' is not Bearer: this server needs Authorization: Bearer <token>");
+    res.set_header("WWW-Authenticate", "Bearer realm=\"magcal\"");
+    return false;
+  }
   if (!bearer_token_matches(header, token)) {
     set_error(res, HttpError::unauthorized, "wrong bearer token");
     res.set_header("WWW-Authenticate", "Bearer realm=\"magcal\", error=\"invalid_token\"");

@@ -122,13 +122,19 @@ struct ServerOptions {
   std::function<void(int priority, const std::string& line)> log;
 };
 
-// True for "localhost", 127.0.0.0/8 and ::1 (the hosts that may listen without a token).
+// True for "localhost" (any case), 127.0.0.0/8 and ::1 (the hosts that may listen without a
+// token).
 bool is_loopback_host(const std::string& host);
 
 // Checks an Authorization header value against the token: "Bearer <token>" (scheme
 // case-insensitive). The time taken depends only on the lengths, never on where the first
 // difference is.
 bool bearer_token_matches(std::string_view authorization, std::string_view token);
+
+// The scheme of an Authorization header value: what comes before the first space ("Basic").
+std::string_view authorization_scheme(std::string_view authorization);
+// Whether that scheme is Bearer (any case).
+bool is_bearer_scheme(std::string_view authorization);
 
 class HttpServer {
  public:
