@@ -278,6 +278,8 @@ TEST_F(HttpServerTest, UnknownPathIs404AndWrongMethodIs405WithAllow) {
     EXPECT_EQ(reply.header("Allow"), allow);
     if (method != "HEAD") {
       expect_json_error(reply, 405, "METHOD_NOT_ALLOWED");
+    } else {
+      EXPECT_EQ(reply.header("Accept-Ranges"), "none") << "Range is never honoured";
     }
   }
   EXPECT_EQ(service.calls().size(), 0U);

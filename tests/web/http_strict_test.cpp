@@ -215,5 +215,57 @@ TEST_F(HttpStrictTest, AnEmptyOriginOrSecFetchSiteIsRefused) {
   EXPECT_EQ(service.count("start"), 0U);
 }
 
+// A reply after which the server closes says "Connection: close" and offers no Keep-Alive; one
+// after which it keeps the connection says Keep-Alive. Each case is checked against what the
+// server then does.
+TEST_F(HttpStrictTest, TheConnectionHeadersSayWhetherTheServerCloses) {
+  ServerOptions options;
+  options.read_timeout = 300ms;  // the body that never comes is answered 408 after this
+  RunningServer server(service, options);
+  struct Case {
+    const char* what;
+    std::string request;
+    int status;
+  };
+  const std::vector<Case> closing = {
+      {"a body that never arrives",
+       "POST /start HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 10\r\n\r\nab", 408},
+      {"no Host", "GET /status HTTP/1.1\r\n\r\n", 400},
+      {"a malformed Host", "GET /status HTTP/1.1\r\nHost: 127.0.0.1/x\r\n\r\n", 400},
+      {"a malformed request line", "GET /a b HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n", 400},
+      {"a refused request whose body is left unread",
+       "POST /nope HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 2\r\n\r\n{}", 404},
+      {"HTTP/1.0 without Keep-Alive", "GET /health HTTP/1.0\r\n\r\n", 200},
+  };
+  for (const Case& c : closing) {
+    SCOPED_TRACE(c.what);
+    RawConnection conn(server.port());
+    conn.send(c.request);
+    const HttpReply reply = conn.read_reply();
+    EXPECT_EQ(reply.status, c.status) << reply.head;
+    EXPECT_EQ(lower(reply.header("Connection")), "close") << reply.head;
+    EXPECT_EQ(reply.headers.count("connection"), 1U) << reply.head;
+    EXPECT_FALSE(reply.has("Keep-Alive")) << reply.head;
+    EXPECT_TRUE(conn.closed_by_server(5000ms));
+  }
+  EXPECT_EQ(service.calls().size(), 0U);
+  const std::vector<Case> keeping = {
+      {"HTTP/1.1", "GET /health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n", 200},
+      {"HTTP/1.0 with Keep-Alive", "GET /health HTTP/1.0\r\nConnection: Keep-Alive\r\n\r\n", 200},
+      {"a refused request without a body", "GET /nope HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n", 404},
+  };
+  for (const Case& c : keeping) {
+    SCOPED_TRACE(c.what);
+    RawConnection conn(server.port());
+    conn.send(c.request);
+    const HttpReply reply = conn.read_reply();
+    EXPECT_EQ(reply.status, c.status) << reply.head;
+    EXPECT_FALSE(reply.has("Connection")) << reply.head;
+    EXPECT_EQ(reply.header("Keep-Alive"), "timeout=5, max=100") << reply.head;
+    conn.send(c.request);
+    EXPECT_EQ(conn.read_reply().status, c.status) << "a second request on the same connection";
+  }
+}
+
 }  // namespace
 }  // namespace magcal::web::test

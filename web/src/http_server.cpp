@@ -494,6 +494,12 @@ void restore_empty_headers(std::string_view head, Request& req) {
   });
 }
 
+// This reply is the connection's last: ConnectionServer closes after it, and its headers say so.
+void close_after_reply(const Request& req, detail::Connection* conn) {
+  if (conn != nullptr) conn->close_after_reply = true;
+  detail::reply_closes_connection(req);
+}
+
 }  // namespace
 
 struct HttpServer::Impl {
@@ -530,8 +536,8 @@ struct HttpServer::Impl {
   bool accept_well_formed(const Request& req, Response& res, detail::Connection* conn) const;
   bool admitted(const Route& found, const Request& req, Response& res) const;     // token, origin
   bool check_route(const Route& found, const Request& req, Response& res) const;  // 404/405/400
-  std::optional<nlohmann::json> read_json_body(const BodyCheck& check, detail::Connection* conn,
-                                               Response& res) const;
+  std::optional<nlohmann::json> read_json_body(const Request& req, const BodyCheck& check,
+                                               detail::Connection* conn, Response& res) const;
   void serve_api(RouteId id, const Route& route, const Request& req, Response& res,
                  const nlohmann::json& body);
   void serve_asset(const std::string& name, Response& res);
@@ -593,11 +599,12 @@ void HttpServer::Impl::configure() {
     }
     // A body we will not read must not be taken for the next request: close after the reply.
     if (check_body(req, options.max_body_bytes).error) {
-      if (auto* conn = detail::ConnectionServer::current_connection()) {
-        conn->close_after_reply = true;
-      }
-      req.headers.erase("Connection");
-      req.set_header("Connection", "close");
+      close_after_reply(req, detail::ConnectionServer::current_connection());
+    }
+    // httplib closes an HTTP/1.0 connection unless the request says "Connection: Keep-Alive"
+    // (in that case exactly), but would say Keep-Alive in the reply.
+    if (req.version == "HTTP/1.0" && req.get_header_value("Connection") != "Keep-Alive") {
+      close_after_reply(req, detail::ConnectionServer::current_connection());
     }
     // Nothing is compressed. httplib 0.11.4 compresses whenever the request accepts it, with
     // brotli at quality 11 if the client offers "br" (every browser does): measured 2.9 s of
@@ -614,18 +621,19 @@ void HttpServer::Impl::configure() {
   });
   server.set_pre_routing_handler(
       [this](const Request& req, Response& res) { return route(req, res); });
-  server.set_error_handler(httplib::Server::HandlerWithResponse([](const Request&, Response& res) {
-    // A request httplib refused as malformed (400) ends its connection: the bytes after its
-    // request line are not a request of their own (request smuggling behind a proxy).
-    const auto* conn = detail::ConnectionServer::current_connection();
-    if (conn != nullptr && !conn->request_parsed) res.set_header("Connection", "close");
-    if (res.body.empty() && !detail::reply_is_streamed(res)) {
-      // The status stays httplib's, should it be one no row has.
-      const HttpErrorRow& row = default_error(res.status);
-      set_json(res, res.status, error_body(std::string(row.code), std::string(row.message)));
-    }
-    return HandlerResponse::Handled;
-  }));
+  server.set_error_handler(
+      httplib::Server::HandlerWithResponse([](const Request& req, Response& res) {
+        // A request httplib refused as malformed (400) ends its connection: the bytes after its
+        // request line are not a request of their own (request smuggling behind a proxy).
+        auto* conn = detail::ConnectionServer::current_connection();
+        if (conn != nullptr && !conn->request_parsed) close_after_reply(req, conn);
+        if (res.body.empty() && !detail::reply_is_streamed(res)) {
+          // The status stays httplib's, should it be one no row has.
+          const HttpErrorRow& row = default_error(res.status);
+          set_json(res, res.status, error_body(std::string(row.code), std::string(row.message)));
+        }
+        return HandlerResponse::Handled;
+      }));
   server.set_exception_handler([this](const Request& req, Response& res, std::exception_ptr ep) {
     std::string what = "unknown exception";
     try {
@@ -753,6 +761,8 @@ void HttpServer::Impl::apply(const Reply& reply, Response& res) const {
 // Each step answers (and returns false, or nullopt) when the request goes no further.
 HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
   auto* conn = detail::ConnectionServer::current_connection();
+  // httplib would add "Accept-Ranges: bytes" to a HEAD reply; Range is never honoured.
+  if (req.method == "HEAD") res.set_header("Accept-Ranges", "none");
   if (!accept_well_formed(req, res, conn)) return HandlerResponse::Handled;
   const Route found = resolve(req.path);
   const BodyCheck body_check = check_body(req, options.max_body_bytes);
@@ -760,8 +770,12 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
     set_error(res, *body_check.error, body_check.message);
     return HandlerResponse::Handled;
   }
-  if (!admitted(found, req, res) || !check_route(found, req, res)) return HandlerResponse::Handled;
-  const std::optional<nlohmann::json> body = read_json_body(body_check, conn, res);
+  if (!admitted(found, req, res) || !check_route(found, req, res)) {
+    // A body refused unread must not be taken for the next request.
+    if (body_check.length > 0) close_after_reply(req, conn);
+    return HandlerResponse::Handled;
+  }
+  const std::optional<nlohmann::json> body = read_json_body(req, body_check, conn, res);
   if (body) serve_api(found.id, found, req, res, *body);
   return HandlerResponse::Handled;
 }
@@ -771,8 +785,7 @@ bool HttpServer::Impl::accept_well_formed(const Request& req, Response& res,
   const std::string_view head = conn != nullptr ? conn->stream.head() : std::string_view{};
   if (const std::string why = malformed_headers(head, req); !why.empty()) {
     // The framing of what follows is in doubt too: answer and close.
-    if (conn != nullptr) conn->close_after_reply = true;
-    res.set_header("Connection", "close");
+    close_after_reply(req, conn);
     set_error(res, HttpError::bad_request, why);
     return false;
   }
@@ -815,13 +828,14 @@ bool HttpServer::Impl::check_route(const Route& found, const Request& req, Respo
   return true;
 }
 
-std::optional<nlohmann::json> HttpServer::Impl::read_json_body(const BodyCheck& check,
+std::optional<nlohmann::json> HttpServer::Impl::read_json_body(const Request& req,
+                                                               const BodyCheck& check,
                                                                detail::Connection* conn,
                                                                Response& res) const {
   if (check.length == 0) return nlohmann::json();  // null when empty
   std::string text;
   if (conn == nullptr || !conn->stream.read_body(check.length, text)) {
-    if (conn != nullptr) conn->close_after_reply = true;
+    close_after_reply(req, conn);
     set_error(res, HttpError::request_timeout, "request body not received in time");
     return std::nullopt;
   }

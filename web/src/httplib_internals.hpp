@@ -6,7 +6,9 @@
 //    request on a stream (its signature changed in later releases);
 //  - svr_sock_: httplib's chunked content writer (our /events) loops only while it holds a valid
 //    socket, so it is set to our listener and reset to end those loops on stop;
-//  - Response::content_provider_ (public, but undocumented): whether a reply is streamed.
+//  - Response::content_provider_ (public, but undocumented): whether a reply is streamed;
+//  - the Request handlers see as const is process_request's own local, which
+//    reply_closes_connection writes to.
 // web/CMakeLists.txt accepts only the httplib versions this was tested with; on an upgrade,
 // this file is what to port.
 #pragma once
@@ -32,6 +34,16 @@ class HttplibCore : public httplib::Server {
   void chunked_replies_may_run(socket_t listener) { svr_sock_ = listener; }
   void end_chunked_replies() { svr_sock_ = INVALID_SOCKET; }
 };
+
+// httplib writes "Connection: close" instead of its "Keep-Alive: timeout=..." only when the
+// request asked to close (write_response_core reads the request's Connection header, after every
+// handler), so a reply after which we close makes the request ask. Setting the header on the
+// response instead would send both.
+inline void reply_closes_connection(const httplib::Request& req) {
+  auto& own = const_cast<httplib::Request&>(req);  // process_request's local, never const
+  own.headers.erase("Connection");
+  own.set_header("Connection", "close");
+}
 
 inline bool reply_is_streamed(const httplib::Response& res) {
   return static_cast<bool>(res.content_provider_);
