@@ -8,6 +8,7 @@
 #include <variant>
 
 #include "api_errors.hpp"
+#include "body_numbers.hpp"
 #include "device_identity.hpp"
 #include "log.hpp"
 #include "magcal/fit/fit.hpp"
@@ -85,11 +86,11 @@ Reply DaemonService::start_session(const json& body) {
     }
     if (body.contains("max_samples") && !body["max_samples"].is_null()) {
       const json& value = body["max_samples"];
-      if (!value.is_number_unsigned() || value.get<std::uint64_t>() == 0 ||
-          value.get<std::uint64_t>() > 100'000'000)
-        return api_error(400, ApiError::bad_request,
-                         "max_samples must be an integer from 1 to 100000000");
-      request.max_samples = value.get<std::uint64_t>();
+      if (!is_whole_number(value) || value.get<double>() < 1 || value.get<double>() > 100'000'000)
+        return api_error(
+            400, ApiError::bad_request,
+            "max_samples must be a whole number from 1 to 100000000, not " + value.dump());
+      request.max_samples = static_cast<std::uint64_t>(value.get<double>());
     }
     if (body.contains("duration_s") && !body["duration_s"].is_null()) {
       const json& value = body["duration_s"];

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "api_errors.hpp"
+#include "body_numbers.hpp"
 #include "device_identity.hpp"
 #include "log.hpp"
 #include "storage.hpp"
@@ -412,7 +413,7 @@ Reply DeviceRoutes::configure(const json& body) {
   if (!body.is_object())
     return api_error(400, ApiError::bad_request,
                      R"(the body must be a JSON object, e.g. {"rate_hz": 160})");
-  // Each value as the command's one argument byte: a whole number (160.0 and 1e2 are), in
+  // Each value as the command's one argument byte: a whole number (is_whole_number), in
   // 0..255. Whether the chip has it is asked of protocol's tables after identify.
   std::map<std::string, std::uint8_t> values;
   for (const auto& [key, value] : body.items()) {
@@ -420,10 +421,10 @@ Reply DeviceRoutes::configure(const json& body) {
       return api_error(400, ApiError::bad_request, "unknown field '" + key + "'");
     if (!value.is_number())
       return api_error(400, ApiError::bad_request, key + " must be a number, not " + value.dump());
-    const double number = value.get<double>();
-    if (number != std::floor(number))
+    if (!is_whole_number(value))
       return api_error(400, ApiError::bad_request,
                        key + " must be a whole number, not " + value.dump());
+    const double number = value.get<double>();
     if (number < 0 || number > 255)
       return api_error(400, ApiError::bad_request,
                        key + " " + value.dump() + " is out of range 0..255 (one byte)");

@@ -24,6 +24,33 @@ using namespace std::chrono_literals;
 using namespace magcal::testing;  // the harness of tests/support
 using nlohmann::json;
 
+// A count in a body is a whole number however JSON writes it, as /device/config's values are.
+TEST(Daemon, StartTakesMaxSamplesAsAWholeNumberHoweverWritten) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path());
+  for (const auto& [written, count] :
+       std::vector<std::pair<std::string, int>>{{"1e3", 1000}, {"1000.0", 1000}, {"2.5e1", 25}}) {
+    SCOPED_TRACE(written);
+    const auto started = daemon->post("/start", R"({"max_samples": )" + written + "}");
+    ASSERT_EQ(started.status, 201) << started.body;
+    EXPECT_EQ(started.json()["max_samples"], count);
+    ASSERT_EQ(daemon->post("/stop").status, 200);
+  }
+  // Each refusal shows the value as JSON reads it back.
+  for (const auto& [refused, shown] :
+       std::vector<std::pair<std::string, std::string>>{{"1000.5", "1000.5"},
+                                                        {"0", "0"},
+                                                        {"-5", "-5"},
+                                                        {"1e9", "1000000000.0"},
+                                                        {"\"1000\"", "\"1000\""}}) {
+    SCOPED_TRACE(refused);
+    const auto bad = daemon->post("/start", R"({"max_samples": )" + refused + "}");
+    EXPECT_EQ(bad.status, 400);
+    EXPECT_EQ(bad.json()["error"]["message"],
+              "max_samples must be a whole number from 1 to 100000000, not " + shown);
+  }
+}
+
 TEST(Daemon, CollectStopFitResultAndTheErrorPaths) {
   PtyPair pty;
   auto daemon = daemon_on(pty.slave_path());
