@@ -91,8 +91,16 @@ Tokens tokenize(const std::vector<std::string>& args, const std::vector<const Op
     } else if (inline_value) {
       tokens.given.push_back({row, *inline_value});
     } else {
-      if (i + 1 >= args.size())
-        throw UsageError("--" + name + " needs a value (" + std::string(option->value_name) + ")");
+      const std::string needs =
+          "--" + name + " needs a value (" + std::string(option->value_name) + ")";
+      if (i + 1 >= args.size()) throw UsageError(needs);
+      // "--device --state-dir X" forgot --device's value: taking --state-dir for it would blame
+      // X instead. A value that begins with "--" is given inline, --name=VALUE.
+      const std::string& next = args[i + 1];
+      if (next.rfind("--", 0) == 0) {
+        throw UsageError(needs + ", not the option '" + next + "' (a value beginning with -- is " +
+                         "given as --" + name + "=VALUE)");
+      }
       tokens.given.push_back({row, args[++i]});
     }
   }

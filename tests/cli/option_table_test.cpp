@@ -72,7 +72,13 @@ TEST(OptionTable, AValueMayLookLikeAnOptionAndDoubleDashEndsTheOptions) {
   EXPECT_EQ(s.count, 7);
   EXPECT_FALSE(s.quiet);
   EXPECT_EQ(operands, (std::vector<std::string>{"--quiet", "-h"}));
-  EXPECT_EQ(error_of({"--model", "--quiet"}), "--model '--quiet' is not one of auto, offset, full");
+  // An option where a value should be: the value was forgotten, and the option is named.
+  EXPECT_EQ(error_of({"--model", "--quiet"}),
+            "--model needs a value (M), not the option '--quiet' (a value beginning with -- is "
+            "given as --model=VALUE)");
+  EXPECT_EQ(error_of({"--model=--quiet"}), "--model '--quiet' is not one of auto, offset, full");
+  // A value of one dash (a negative number, stdin) is still a value.
+  EXPECT_EQ(error_of({"--count", "-3"}), "--count '-3' is not a count");
   EXPECT_EQ(error_of({"--model="}), "--model '' is not one of auto, offset, full");
 }
 

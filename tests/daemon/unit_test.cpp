@@ -123,6 +123,10 @@ TEST(Options, BadFlagsAreNamed) {
   EXPECT_NE(message({"--listen", "nohost"}).find("HOST:PORT"), std::string::npos);
   EXPECT_NE(message({"--stale-after", "nan"}).find("stale-after"), std::string::npos);
   EXPECT_NE(message({"--device"}).find("needs a value"), std::string::npos);
+  // A forgotten value is said as such, not as an unexpected 'X' after --state-dir was taken.
+  EXPECT_EQ(message({"--device", "--state-dir", "X"}),
+            "--device needs a value (PATH|sim[:k=v,...]), not the option '--state-dir' (a value "
+            "beginning with -- is given as --device=VALUE)");
 }
 
 TEST(Options, ConfigFileAppliesAndFlagsOverride) {

@@ -1251,6 +1251,8 @@ TEST_F(FitCommand, UsageErrorsNameTheProblem) {
   const std::vector<UsageCase> cases = {
       {{"--frobnicate", kBazhin}, "unknown option '--frobnicate'"},
       {{kBazhin, "--model"}, "--model needs a value"},
+      {{"--model", "--form", "upper", kBazhin},
+       "--model needs a value (M), not the option '--form'"},
       {{"--model", "quadric", kBazhin}, "--model 'quadric' is not one of"},
       {{"--form", "lower", kBazhin}, "--form 'lower'"},
       {{"--field", "abc", kBazhin}, "--field 'abc' is not a positive number"},

@@ -3,8 +3,9 @@
 // both the command-line parser and the --help text are derived from the table, so the two
 // cannot disagree.
 //
-// Accepted forms: `--name value`, `--name=value`, `--name` for a flag, `-h` for --help, `--`
-// ending the options, and operands (anything else, `-` included). A problem is a UsageError
+// Accepted forms: `--name value` (a value beginning with `--` only as `--name=value`: in
+// `--name --other` the value was forgotten), `--name=value`, `--name` for a flag, `-h` for
+// --help, `--` ending the options, and operands (anything else, `-` included). A problem is a UsageError
 // whose message names the option; a program prints it with its usage line and exits 2.
 #pragma once
 
