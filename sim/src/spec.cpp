@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <deque>
 #include <fstream>
+#include <set>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -305,7 +306,10 @@ std::string key_names(bool faults_only) {
 }
 
 // Applies every key=value of `spec` through the table's rows. `what` opens each message.
+// A key given twice is refused, as in magcald's config file: the last silently winning would
+// hide which of the two the operator meant.
 void apply_pairs(std::string_view spec, const char* what, bool faults_only, SimSettings& settings) {
+  std::set<std::string> seen;
   for_each_pair(spec, what, [&](std::string_view given_key, std::string_view value) {
     std::string key(given_key);
     std::replace(key.begin(), key.end(), '_', '-');  // cap_axis as cap-axis
@@ -317,6 +321,7 @@ void apply_pairs(std::string_view spec, const char* what, bool faults_only, SimS
       fail(std::string(what) + ": unknown " + (faults_only ? "fault" : "key") + " '" +
            std::string(given_key) + "' (known: " + key_names(faults_only) + ")");
     }
+    if (!seen.insert(key).second) fail(std::string(what) + ": key '" + key + "' is given twice");
     try {
       row->set(settings, std::string(value));
     } catch (const std::invalid_argument& e) {

@@ -458,4 +458,14 @@ TEST(Daemon, BuiltInSimulatorStreamsThroughThePty) {
   const auto exit_status = bad.wait_exit(5s);
   ASSERT_TRUE(exit_status);
   EXPECT_EQ(exit_code(*exit_status), 2) << bad.log_text();
+  // So is a key given twice, as in the config file: neither chip is taken silently.
+  DaemonConfig twice_config;
+  twice_config.args = {"--device", "sim:chip=qmc5883l,chip=hmc5883l"};
+  DaemonProcess twice(twice_config);
+  twice.start();
+  const auto twice_status = twice.wait_exit(5s);
+  ASSERT_TRUE(twice_status);
+  EXPECT_EQ(exit_code(*twice_status), 2) << twice.log_text();
+  EXPECT_NE(twice.log_text().find("sim spec: key 'chip' is given twice"), std::string::npos)
+      << twice.log_text();
 }

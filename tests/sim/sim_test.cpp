@@ -262,6 +262,8 @@ TEST(SimSpec, BadKeysAndValuesAreClearErrors) {
       {"truth=/nonexistent/truth.json", "truth"},
       {"noise=nan", "noise"},
       {"rate=1e999", "rate"},
+      {"chip=qmc5883l,chip=hmc5883l", "key 'chip' is given twice"},
+      {"cap_axis=1:0:0,cap-axis=0:0:1", "key 'cap-axis' is given twice"},
   };
   for (const auto& [spec, mention] : cases) {
     SCOPED_TRACE(spec);
