@@ -158,6 +158,16 @@ std::optional<std::string> open_directory(const StatePath& path, bool create, Fd
   if (create) {
     std::error_code error;
     if (!fs::is_directory(path.root, error)) {
+      // A dangling link in the way makes mkdir say "File exists", which names neither it nor
+      // where it points.
+      for (fs::path at = path.root; !at.empty(); at = at.parent_path()) {
+        if (fs::is_symlink(at, error) && !fs::exists(at, error)) {
+          return "cannot create directory " + path.root.string() + ": " + at.string() +
+                 " is a symbolic link to " + fs::read_symlink(at, error).string() +
+                 ", which does not exist";
+        }
+        if (at == at.parent_path()) break;
+      }
       fs::create_directories(path.root, error);
       if (error) return "cannot create directory " + path.root.string() + ": " + error.message();
     }

@@ -640,5 +640,19 @@ TEST_F(StorageFaults, UnwritableStateDirIsReportedAndCollectionGoesOnInMemory) {
   EXPECT_TRUE(daemon->running());
 }
 
+// mkdir on a dangling link says "File exists": the message names the link and its target.
+TEST_F(StorageFaults, AStateDirThatIsADanglingLinkIsNamedWithItsTarget) {
+  const fs::path target = dir.path() / "nonexistent";
+  fs::create_symlink(target, state);
+  start_daemon();
+  const std::string expected = "cannot create directory " + state.string() + ": " + state.string() +
+                               " is a symbolic link to " + target.string() +
+                               ", which does not exist";
+  EXPECT_EQ(daemon->status()["storage"]["error"], expected);
+  EXPECT_NE(daemon->log_text().find("state dir not locked: " + expected), std::string::npos)
+      << daemon->log_text();
+  EXPECT_FALSE(fs::exists(target)) << "the link is reported, not followed and created";
+}
+
 }  // namespace
 }  // namespace magcal::faults
