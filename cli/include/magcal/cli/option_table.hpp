@@ -5,8 +5,8 @@
 //
 // Accepted forms: `--name value` (a value beginning with `--` only as `--name=value`: in
 // `--name --other` the value was forgotten), `--name=value`, `--name` for a flag, `-h` for
-// --help, `--` ending the options, and operands (anything else, `-` included). A problem is a UsageError
-// whose message names the option; a program prints it with its usage line and exits 2.
+// --help, `--` ending the options, and operands (anything else, `-` included). A problem is a
+// UsageError whose message names the option; a program prints it with its usage line and exits 2.
 #pragma once
 
 #include <cstddef>
