@@ -183,29 +183,39 @@ Reply DaemonService::fit(const json& body) {
   auto snapshot = store_.snapshot();
   if (!snapshot)
     return api_error(409, ApiError::no_session, "there is no session to fit; POST /start first");
-  const Unit stored_units = snapshot->unit_or(device_.sample_units());
-  if (auto error = fit_units(snapshot->session_id, stored_units, request.units, options.units))
+  Reply reply = fit_snapshot(request, options, limits, *snapshot);
+  // GET /result says why the newest session has no fit rather than serve an older one's.
+  if (reply.status != 200 && reply.body.contains("error"))
+    store_.note_refused_fit(snapshot->session_id, reply.body["error"].value("code", ""),
+                            reply.body["error"].value("message", ""));
+  return reply;
+}
+
+Reply DaemonService::fit_snapshot(const report::FitRequest& request, fit::FitOptions options,
+                                  const report::AcceptanceLimits& limits, FitSnapshot& snapshot) {
+  const Unit stored_units = snapshot.unit_or(device_.sample_units());
+  if (auto error = fit_units(snapshot.session_id, stored_units, request.units, options.units))
     return *error;
   std::optional<report::StoredPrior> prior;
   std::string prior_session;
   if (auto error = request_prior(request.prior, options.units, prior, prior_session)) return *error;
   if (auto refused =
-          convert_samples(snapshot->samples, stored_units, options.units, snapshot->session_id))
+          convert_samples(snapshot.samples, stored_units, options.units, snapshot.session_id))
     return *refused;
-  const fit::FitOutcome outcome =
-      prior ? fit::fit_with_prior(snapshot->samples, prior->prior, options)
-            : fit::fit_calibration(snapshot->samples, options);
+  const fit::FitOutcome outcome = prior
+                                      ? fit::fit_with_prior(snapshot.samples, prior->prior, options)
+                                      : fit::fit_calibration(snapshot.samples, options);
   if (!outcome.ok()) return json_reply(422, report::refusal_to_json(*outcome.refusal));
   report::ResultContext context;
   context.units = options.units;
   // The session's chip decides an export's frame: the device may have changed since.
-  if (snapshot->chip.empty()) {
+  if (snapshot.chip.empty()) {
     const ChipInUse chip = device_.sample_chip();
     context.chip = protocol::to_string(chip.chip);
     context.chip_source = chip.source;
   } else {
-    context.chip = snapshot->chip;
-    context.chip_source = snapshot->chip_source;
+    context.chip = snapshot.chip;
+    context.chip_source = snapshot.chip_source;
   }
   json result = report::result_to_json(*outcome.result, context);
   if (!limits.empty()) {
@@ -213,9 +223,9 @@ Reply DaemonService::fit(const json& body) {
     ++(result["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
   }
   if (prior) result["prior"] = {{"session_id", prior_session}};
-  add_session_identity(result, snapshot->session_id);
+  add_session_identity(result, snapshot.session_id);
   const std::uint64_t seq =
-      store_.store_result(snapshot->session_id, result, fit::to_string(outcome.result->verdict));
+      store_.store_result(snapshot.session_id, result, fit::to_string(outcome.result->verdict));
   if (seq != 0) hand_to_hook(result, "fit", seq);
   return json_reply(200, std::move(result));
 }
@@ -353,12 +363,33 @@ Reply export_reply(const json& result, const std::optional<std::string>& format,
   return reply;
 }
 
+// GET /result when the newest session has no fit: which session that is, why, and where an
+// older session's fit is, rather than that fit (it calibrates another unit).
+namespace {
+Reply no_newest_result(const SessionStore::NewestResult& newest) {
+  if (newest.session_id.empty())
+    return api_error(404, ApiError::no_result, "no fit yet; POST /start, then POST /fit");
+  std::string message = "the newest session, " + newest.session_id + ", has no fit";
+  if (newest.refused)
+    message += ": its last fit was refused (" + newest.refused->first + ": " +
+               newest.refused->second + ")";
+  else
+    message += newest.collecting ? " yet (it is collecting); POST /fit fits what has arrived"
+                                 : " yet; POST /fit first";
+  if (!newest.older_fitted.empty())
+    message += "; GET /sessions/" + newest.older_fitted + "/result serves the older session " +
+               newest.older_fitted + "'s fit";
+  return api_error(404, ApiError::no_result, message);
+}
+}  // namespace
+
 Reply DaemonService::result_with(const std::string& id, const std::optional<std::string>& format,
                                  const ExportParams& params) {
   std::optional<json> stored;
   if (id.empty()) {
-    stored = store_.latest_result();
-    if (!stored) return api_error(404, ApiError::no_result, "no fit yet; POST /fit first");
+    auto newest = store_.newest_result();
+    if (!newest.result) return no_newest_result(newest);
+    stored = std::move(newest.result);
   } else {
     if (!store_.session_json(id))
       return api_error(404, ApiError::no_such_session, "no session '" + id + "'");
@@ -369,9 +400,7 @@ Reply DaemonService::result_with(const std::string& id, const std::optional<std:
 }
 
 Reply DaemonService::result(const std::optional<std::string>& format) {
-  const auto latest = store_.latest_result();
-  if (!latest) return api_error(404, ApiError::no_result, "no fit yet; POST /fit first");
-  return export_reply(*latest, format);
+  return result_with({}, format, {});
 }
 
 json DaemonService::status() {

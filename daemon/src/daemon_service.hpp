@@ -18,6 +18,7 @@
 #include "live_fit.hpp"
 #include "magcal/fit/fit.hpp"
 #include "magcal/report/acceptance.hpp"
+#include "magcal/report/fit_request.hpp"
 #include "magcal/report/verification.hpp"
 #include "magcal/units.hpp"
 #include "magcal/web/service.hpp"
@@ -88,6 +89,9 @@ class DaemonService final : public web::Service {
                                                report::AcceptanceDocument document,
                                                report::AcceptanceLimits& limits) const;
 
+  // POST /fit of `snapshot`, its session's samples, once the request is read.
+  web::Reply fit_snapshot(const report::FitRequest& request, fit::FitOptions options,
+                          const report::AcceptanceLimits& limits, FitSnapshot& snapshot);
   // A stored result and the session it belongs to.
   struct StoredResult {
     nlohmann::json result;

@@ -1,6 +1,7 @@
 #include "session_store.hpp"
 
 #include <algorithm>
+#include <iterator>
 #include <span>
 
 #include "log.hpp"
@@ -43,6 +44,8 @@ struct SessionStore::Stored : Session {
   // writer gave up on the file; `unwritten_why` is the error that kept the last ones out.
   std::uint64_t samples_on_disk = 0;
   std::string unwritten_why;
+  // The error (code, message) of the last fit refused since its last stored one.
+  std::optional<std::pair<std::string, std::string>> refused_fit;
   // Under write_mutex_: the writer's side, samples.csv's fd, whose bytes are `pending`.
   SessionFiles files;
 };
@@ -531,6 +534,7 @@ std::uint64_t SessionStore::store_result_locked(const std::string& session_id, c
   Stored* s = find_locked(session_id);
   if (s == nullptr) return 0;
   const std::uint64_t seq = ++result_seq_;
+  s->refused_fit.reset();
   s->result = result;
   s->result_seq = seq;
   s->fitted_at = utc_iso8601(SystemClock::now());
@@ -541,6 +545,13 @@ std::uint64_t SessionStore::store_result_locked(const std::string& session_id, c
   unsaved_documents_[{s->id, kFitDocument.file}] = {std::move(content)};  // until written
   changed_locked(*s);                                                     // has_result
   return seq;
+}
+
+void SessionStore::note_refused_fit(const std::string& session_id, const std::string& code,
+                                    const std::string& message) {
+  std::lock_guard lock(mutex_);
+  Stored* s = find_locked(session_id);
+  if (s != nullptr) s->refused_fit = {code, message};
 }
 
 void SessionStore::adopt_live_coverage(const std::string& session_id,
@@ -693,6 +704,26 @@ std::optional<json> SessionStore::latest_result() {
   std::lock_guard lock(mutex_);
   if (!latest_) return std::nullopt;
   return latest_->result;
+}
+
+SessionStore::NewestResult SessionStore::newest_result() {
+  std::lock_guard lock(mutex_);
+  NewestResult newest;
+  if (sessions_.empty()) return newest;
+  const Stored& s = *sessions_.back();
+  newest.session_id = s.id;
+  if (s.result) {
+    newest.result = *s.result;
+    return newest;
+  }
+  newest.collecting = s.collecting;
+  newest.refused = s.refused_fit;
+  for (auto it = std::next(sessions_.rbegin()); it != sessions_.rend(); ++it)
+    if ((*it)->result) {
+      newest.older_fitted = (*it)->id;
+      break;
+    }
+  return newest;
 }
 
 std::optional<json> SessionStore::session_result(const std::string& id) {

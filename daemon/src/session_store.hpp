@@ -184,6 +184,10 @@ class SessionStore {
   // Stores a fit of `session_id`'s samples; returns its result_seq (0 if the session is gone).
   std::uint64_t store_result(const std::string& session_id, const nlohmann::json& result,
                              const std::string& verdict);
+  // Notes that a fit of `session_id` was refused with this error (code, message), until the
+  // next stored fit: GET /result says why the newest session has none. Kept in memory only.
+  void note_refused_fit(const std::string& session_id, const std::string& code,
+                        const std::string& message);
 
   // The live fit's coverage and calibration for `session_id` (Session::adopt_fit_coverage), so
   // /status, auto-stop and the history count coverage as the fit does. Ignored when the session
@@ -211,7 +215,17 @@ class SessionStore {
   nlohmann::json current_session_json();  // null when idle
   nlohmann::json sessions_json();         // {"sessions": [...]} newest first
   std::optional<nlohmann::json> session_json(const std::string& id);
-  std::optional<nlohmann::json> latest_result();                        // the result JSON
+  std::optional<nlohmann::json> latest_result();  // the result JSON
+  // GET /result: the newest session's fit, never an older session's, so a script that fits
+  // unit B and downloads /result never writes unit A's calibration. Else why there is none.
+  struct NewestResult {
+    std::optional<nlohmann::json> result;  // the newest session's fit
+    std::string session_id;                // the newest session, empty when there is none
+    bool collecting = false;               // the newest session is collecting
+    std::optional<std::pair<std::string, std::string>> refused;  // its last fit's refusal
+    std::string older_fitted;  // the newest older session that has a fit, empty for none
+  };
+  NewestResult newest_result();
   std::optional<nlohmann::json> session_result(const std::string& id);  // the result JSON
   nlohmann::json latest_result_summary();  // /status latest_result, null before any fit
   nlohmann::json storage_json();           // /status storage

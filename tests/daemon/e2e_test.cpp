@@ -224,6 +224,80 @@ TEST(Daemon, ARemovedSessionsFitIsNotTheResultAfterRestart) {
   EXPECT_EQ(daemon->status()["latest_result"]["result_seq"], 3);
 }
 
+// A script that fits unit B and downloads /result must never write unit A's calibration: with
+// the newest session unfitted, or its fit refused, /result says so and names the older fit.
+TEST(Daemon, ResultAnswersForTheNewestSessionOnlyAndSaysWhyItHasNone) {
+  PtyPair pty;
+  TempDir state("magcald-state");
+  auto daemon = daemon_on(pty.slave_path(), {}, state.path());
+  Bridge bridge(11);
+  const auto first = daemon->post("/start", R"({"label": "unit A"})");
+  ASSERT_EQ(first.status, 201) << first.body;
+  const std::string older = first.json()["id"];
+  bridge.send(pty, 600);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 10s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const auto fitted = daemon->post("/fit");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+
+  const auto second = daemon->post("/start", R"({"label": "unit B", "max_samples": 5})");
+  ASSERT_EQ(second.status, 201) << second.body;
+  const std::string newest = second.json()["id"];
+  bridge.send(pty, 5);
+  ASSERT_TRUE(wait_until([&] { return daemon->status()["state"] == "stopped"; }, 10s))
+      << daemon->status().dump();
+  const std::string older_route = "GET /sessions/" + older + "/result serves the older session";
+  const auto unfitted = daemon->get("/result");
+  EXPECT_EQ(unfitted.status, 404) << unfitted.body;
+  EXPECT_EQ(unfitted.json()["error"]["code"], "NO_RESULT");
+  const std::string none_asked = unfitted.json()["error"]["message"];
+  EXPECT_NE(none_asked.find("the newest session, " + newest + ", has no fit yet"),
+            std::string::npos)
+      << none_asked;
+  EXPECT_NE(none_asked.find(older_route), std::string::npos) << none_asked;
+
+  const auto refused = daemon->post("/fit");
+  ASSERT_EQ(refused.status, 422) << refused.body;
+  ASSERT_EQ(refused.json()["error"]["code"], "TOO_FEW_SAMPLES");
+  const std::string why = "its last fit was refused (TOO_FEW_SAMPLES: " +
+                          refused.json()["error"]["message"].get<std::string>() + ")";
+  for (const char* route : {"/result", "/result?format=ardupilot", "/result?format=c",
+                            "/result?format=px4&external=true"}) {
+    const auto reply = daemon->get(route);
+    EXPECT_EQ(reply.status, 404) << route << ": " << reply.body;
+    EXPECT_EQ(reply.body.find("# session:"), std::string::npos) << route << ": " << reply.body;
+    const std::string message = reply.json()["error"]["message"];
+    EXPECT_NE(message.find("the newest session, " + newest + ", has no fit: " + why),
+              std::string::npos)
+        << route << ": " << message;
+    EXPECT_NE(message.find(older_route), std::string::npos) << route << ": " << message;
+  }
+  // The older fit is still served by its own session, and still the newest fit /status names.
+  EXPECT_EQ(daemon->get("/sessions/" + older + "/result").json(), fitted.json());
+  EXPECT_EQ(daemon->status()["latest_result"]["session_id"], older);
+
+  // A refusal is not kept across a restart: the session then has no fit yet.
+  daemon->send_signal(SIGTERM);
+  ASSERT_TRUE(daemon->wait_exit(5s));
+  start_healthy(*daemon);
+  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
+  const auto restarted = daemon->get("/result");
+  EXPECT_EQ(restarted.status, 404) << restarted.body;
+  EXPECT_NE(restarted.body.find("the newest session, " + newest + ", has no fit yet"),
+            std::string::npos)
+      << restarted.body;
+
+  // A newest session that is fitted is the result, and a refused refit leaves its fit so.
+  ASSERT_EQ(daemon->post("/start", R"({"label": "unit C"})").status, 201);
+  bridge.send(pty, 600);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 10s));
+  ASSERT_EQ(daemon->post("/stop").status, 200);
+  const auto third = daemon->post("/fit");
+  ASSERT_EQ(third.status, 200) << third.body;
+  EXPECT_EQ(daemon->post("/fit", R"({"prior": "no-such-session"})").status, 404);
+  EXPECT_EQ(daemon->get("/result").json(), third.json());
+}
+
 TEST(Daemon, SigtermMidSessionExitsCleanlyAndLosesNothing) {
   PtyPair pty;
   TempDir state("magcald-state");
