@@ -528,18 +528,25 @@ void check_ardupilot_limits(const Eigen::Vector3d& ofs, const Eigen::Matrix3d& m
 // ArduPilot's defaults-file loader reads a line with fgets(line, 99) into char line[100]
 // (AP_Param::count_defaults_in_file, read_param_defaults_file): a longer line's rest comes as
 // a line of its own, parsed as NAME VALUE when it does not start with '#' (an older SD-card
-// loader panics on an unknown name). So every comment line is wrapped to at most 97 characters
-// and its newline; a word longer than that (a label without blanks) is cut.
+// loader panics on an unknown name). So every comment line is wrapped to at most 97 bytes and
+// its newline; a word longer than that (a label without blanks) is cut between two UTF-8
+// characters, never inside one, so the file stays UTF-8 and the label reads whole once joined.
 constexpr std::size_t kArduPilotLineMax = 97;
 
-// A comment line as lines of at most kArduPilotLineMax characters, broken at blanks.
+// A comment line as lines of at most kArduPilotLineMax bytes, broken at blanks.
 void append_wrapped_comment(std::string& out, std::string_view line) {
   constexpr std::string_view kGoOn = "#   ";  // the rest of a broken comment line
+  const auto continues_a_character = [](char c) {
+    return (static_cast<unsigned char>(c) & 0xC0) == 0x80;  // 10xxxxxx
+  };
   std::string_view prefix;
   while (prefix.size() + line.size() > kArduPilotLineMax) {
     const std::size_t room = kArduPilotLineMax - prefix.size();
     std::size_t cut = line.rfind(' ', room);
-    if (cut == std::string_view::npos || cut <= 2) cut = room;  // not the blank after "#"
+    if (cut == std::string_view::npos || cut <= 2) {  // not the blank after "#"
+      cut = room;
+      while (cut > 2 && continues_a_character(line[cut])) --cut;
+    }
     ((out += prefix) += line.substr(0, cut)) += '\n';
     line.remove_prefix(cut);
     while (!line.empty() && line.front() == ' ') line.remove_prefix(1);

@@ -361,6 +361,87 @@ TEST(ArdupilotExport, EveryLineReachesTheDefaultsLoaderWhole) {
   }
 }
 
+// Whether `text` is well-formed UTF-8 (RFC 3629: no overlong forms, no surrogates, at most
+// U+10FFFF), as Python's bytes.decode() and a parameter editor read it.
+bool is_utf8(const std::string& text) {
+  std::size_t i = 0;
+  while (i < text.size()) {
+    const auto lead = static_cast<unsigned char>(text[i]);
+    const std::size_t length = lead < 0x80   ? 1
+                               : lead < 0xC2 ? 0
+                               : lead < 0xE0 ? 2
+                               : lead < 0xF0 ? 3
+                               : lead < 0xF5 ? 4
+                                             : 0;
+    if (length == 0 || i + length > text.size()) return false;
+    std::uint32_t code = length == 1 ? lead : lead & (0x7F >> length);
+    for (std::size_t k = 1; k < length; ++k) {
+      const auto next = static_cast<unsigned char>(text[i + k]);
+      if ((next & 0xC0) != 0x80) return false;
+      code = code << 6 | (next & 0x3F);
+    }
+    constexpr std::uint32_t kSmallest[] = {0, 0, 0x80, 0x800, 0x10000};
+    if (code < kSmallest[length] || code > 0x10FFFF || (code >= 0xD800 && code <= 0xDFFF))
+      return false;
+    i += length;
+  }
+  return true;
+}
+
+TEST(Export, ALabelOfMultiByteCharactersSurvivesWholeInEveryExport) {
+  // The longest labels /start takes (200 bytes) of 2-, 3- and 4-byte characters, and one that
+  // mixes them so a line's end falls on each kind: the ArduPilot export wraps its comment lines
+  // at 97 bytes, which must fall between characters.
+  for (const std::string& label : {[] {
+                                     std::string s;
+                                     for (int i = 0; i < 100; ++i) s += "\u00e9";  // é
+                                     return s;
+                                   }(),
+                                   [] {
+                                     std::string s;
+                                     for (int i = 0; i < 66; ++i) s += "\u20ac";  // €
+                                     return s;
+                                   }(),
+                                   [] {
+                                     std::string s;
+                                     for (int i = 0; i < 50; ++i) s += "\U0001D11E";  // 𝄞
+                                     return s;
+                                   }(),
+                                   [] {
+                                     std::string s = "x";
+                                     while (s.size() < 190) s += "\u00e9\u20ac\U0001D11E";
+                                     return s;
+                                   }()}) {
+    json result = result_json_for(symmetric_test_K(), Eigen::Vector3d(-63.16, -209.61, -38.62),
+                                  480.0, Units::milligauss);
+    result["session_id"] = "20261224-083506-1";
+    result["label"] = label;
+    for (const ExportFormat format :
+         {ExportFormat::json, ExportFormat::c, ExportFormat::ardupilot, ExportFormat::px4}) {
+      const std::string text = render_export(result, format, {});
+      ASSERT_TRUE(is_utf8(text)) << to_string(format) << ":\n" << text;
+      if (format == ExportFormat::json) {
+        EXPECT_EQ(json::parse(text)["label"], label);
+        continue;
+      }
+      // The comment lines joined again where the ArduPilot export continued one (it may break
+      // at the blank after "label:"; these labels have none of their own).
+      std::string joined;
+      std::istringstream lines(text);
+      for (std::string line; std::getline(lines, line);) {
+        if (format == ExportFormat::ardupilot && line.rfind("#   ", 0) == 0)
+          joined += line.substr(4);
+        else
+          joined += "\n" + line;
+      }
+      std::erase(joined, ' ');
+      EXPECT_NE(joined.find("label:" + label + "\n"), std::string::npos)
+          << to_string(format) << ":\n"
+          << text;
+    }
+  }
+}
+
 TEST(ArdupilotExport, RawCountsAreRefusedNotExportedWithAWarning) {
   const Eigen::Vector3d b(-63.16, -209.61, -38.62);
   const json result = result_json_for(upper_test_K(), b, 230.0, Units::counts, fit::Form::upper);
