@@ -298,6 +298,36 @@ TEST(Daemon, ResultAnswersForTheNewestSessionOnlyAndSaysWhyItHasNone) {
   EXPECT_EQ(daemon->get("/result").json(), third.json());
 }
 
+// A label is anyone's UTF-8: every export of it decodes as UTF-8, the ArduPilot one too, whose
+// comment lines are wrapped at 97 bytes.
+TEST(Daemon, EveryExportOfALabelOfMultiByteCharactersIsUtf8) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path());
+  Bridge bridge(13);
+  std::string accents;  // 200 bytes of 2-byte characters, and 190 of 1-, 2-, 3- and 4-byte ones
+  for (int i = 0; i < 100; ++i) accents += "\u00e9";
+  std::string mixed = "x";
+  while (mixed.size() < 190) mixed += "\u00e9\u20ac\U0001D11E";
+  for (const std::string& label : {accents, mixed}) {
+    const auto started = daemon->post("/start", json{{"label", label}}.dump());
+    ASSERT_EQ(started.status, 201) << started.body;
+    bridge.send(pty, 600);
+    ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 600; }, 10s));
+    ASSERT_EQ(daemon->post("/stop").status, 200);
+    ASSERT_EQ(daemon->post("/fit").status, 200);
+    EXPECT_EQ(daemon->get("/result").json()["label"], label);
+    for (const char* format : {"c", "ardupilot", "px4"}) {
+      const auto exported = daemon->get(std::string("/result?format=") + format);
+      ASSERT_EQ(exported.status, 200) << format << ": " << exported.body;
+      EXPECT_TRUE(is_utf8(exported.body)) << format << ":\n" << exported.body;
+      // The C and PX4 comments never wrap: the label is on its line whole.
+      if (std::string(format) != "ardupilot") {
+        EXPECT_NE(exported.body.find("label: " + label + "\n"), std::string::npos) << exported.body;
+      }
+    }
+  }
+}
+
 TEST(Daemon, SigtermMidSessionExitsCleanlyAndLosesNothing) {
   PtyPair pty;
   TempDir state("magcald-state");

@@ -4,7 +4,8 @@ set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(report_test
   result_json_test.cpp
   exports_test.cpp)
-target_link_libraries(report_test PRIVATE magcal_report GTest::gtest_main magcal_warnings)
+target_link_libraries(report_test PRIVATE magcal_report magcal_test_files GTest::gtest_main
+  magcal_warnings)
 # The docs that list the export refusal codes, checked against the table.
 target_compile_definitions(report_test PRIVATE MAGCAL_API_MD="${PROJECT_SOURCE_DIR}/web/API.md"
   MAGCAL_README_MD="${PROJECT_SOURCE_DIR}/README.md")

@@ -17,6 +17,7 @@
 
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
+#include "text_files.hpp"
 
 namespace magcal::report {
 namespace {
@@ -361,33 +362,6 @@ TEST(ArdupilotExport, EveryLineReachesTheDefaultsLoaderWhole) {
   }
 }
 
-// Whether `text` is well-formed UTF-8 (RFC 3629: no overlong forms, no surrogates, at most
-// U+10FFFF), as Python's bytes.decode() and a parameter editor read it.
-bool is_utf8(const std::string& text) {
-  std::size_t i = 0;
-  while (i < text.size()) {
-    const auto lead = static_cast<unsigned char>(text[i]);
-    const std::size_t length = lead < 0x80   ? 1
-                               : lead < 0xC2 ? 0
-                               : lead < 0xE0 ? 2
-                               : lead < 0xF0 ? 3
-                               : lead < 0xF5 ? 4
-                                             : 0;
-    if (length == 0 || i + length > text.size()) return false;
-    std::uint32_t code = length == 1 ? lead : lead & (0x7F >> length);
-    for (std::size_t k = 1; k < length; ++k) {
-      const auto next = static_cast<unsigned char>(text[i + k]);
-      if ((next & 0xC0) != 0x80) return false;
-      code = code << 6 | (next & 0x3F);
-    }
-    constexpr std::uint32_t kSmallest[] = {0, 0, 0x80, 0x800, 0x10000};
-    if (code < kSmallest[length] || code > 0x10FFFF || (code >= 0xD800 && code <= 0xDFFF))
-      return false;
-    i += length;
-  }
-  return true;
-}
-
 TEST(Export, ALabelOfMultiByteCharactersSurvivesWholeInEveryExport) {
   // The longest labels /start takes (200 bytes) of 2-, 3- and 4-byte characters, and one that
   // mixes them so a line's end falls on each kind: the ArduPilot export wraps its comment lines
@@ -419,7 +393,7 @@ TEST(Export, ALabelOfMultiByteCharactersSurvivesWholeInEveryExport) {
     for (const ExportFormat format :
          {ExportFormat::json, ExportFormat::c, ExportFormat::ardupilot, ExportFormat::px4}) {
       const std::string text = render_export(result, format, {});
-      ASSERT_TRUE(is_utf8(text)) << to_string(format) << ":\n" << text;
+      ASSERT_TRUE(testing::is_utf8(text)) << to_string(format) << ":\n" << text;
       if (format == ExportFormat::json) {
         EXPECT_EQ(json::parse(text)["label"], label);
         continue;

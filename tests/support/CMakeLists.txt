@@ -2,8 +2,9 @@
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MAGCAL_TEST_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 
-# magcal_test_files: files for tests (whole files as strings, gzip, a scratch directory, the
-# Markdown docs' names, tables, sections and JSON sketches), for the tests that need no daemon.
+# magcal_test_files: files for tests (whole files as strings, gzip, a UTF-8 check, a scratch
+# directory, the Markdown docs' names, tables, sections and JSON sketches), for the tests that
+# need no daemon.
 find_package(ZLIB REQUIRED)
 add_library(magcal_test_files STATIC text_files.cpp temp_dir.cpp markdown.cpp)
 target_include_directories(magcal_test_files PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
