@@ -48,8 +48,9 @@ constexpr const char* kFitAbout =
     "commas are decimal commas: \"1,5;2,5;3,5\"); every data line has as many fields as the\n"
     "first, and decimal commas between blanks (\"1,5 2,5 3,5\") are an error. Lines starting\n"
     "with '#', blank lines, metadata lines before the header (fewer than three numbers), a\n"
-    "sketch's banner before the data ('Max Value: 800.00 uT', '-----') and the header (a line\n"
-    "without numbers) are skipped; a header naming magnetometer columns (mx,\n"
+    "sketch's banner before the data ('Max Value: 800.00 uT', '-----') and the header (the\n"
+    "line without numbers the data follows; one before it is a title) are skipped; a header\n"
+    "naming magnetometer columns (mx,\n"
     "mag_x, magX, ...) selects them; magcald's x_uT,y_uT,z_uT (or _gauss, _mG, _counts, from\n"
     "GET /samples) also sets the unit, as MotionCal 'Raw:' lines set uT: a --units that\n"
     "contradicts it is an error; its \"# chip: NAME\" line before the header is the exports'\n"
@@ -80,7 +81,8 @@ struct FitCommandOptions {
   std::string prior;                   // path of an earlier result JSON, empty for none
   std::optional<protocol::Chip> chip;  // --chip: as the file's "# chip: C (configured)" line
   bool low_memory = false;  // read the file again for each pass of the fit instead of holding it
-  std::vector<std::string> shape_options;  // --model and --form as given: a prior decides both
+  // --model (other than auto) and --form as given: a prior decides both
+  std::vector<std::string> shape_options;
   bool help = false;
 };
 
@@ -119,7 +121,9 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
            const auto model = fit::parse_model(v);
            if (!model) throw std::invalid_argument("is not one of " + fit::model_names());
            o.fit.model = *model;
-           o.shape_options.push_back("--model");
+           // The last --model counts; auto is what a prior does anyway (the model chosen).
+           std::erase(o.shape_options, "--model");
+           if (*model != fit::Model::automatic) o.shape_options.push_back("--model");
          }},
         {{"form", "F", "symmetric: K adds no rotation", "symmetric or upper (upper-triangular K)"},
          [](O& o, V v) {
@@ -161,8 +165,8 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
         {{"prior", "R.json", "",
           "keep K from an earlier full or diagonal calibration (its result JSON) and fit only b "
           "and the field scale: a quick re-check from a small rotation; the result has the "
-          "prior's model and form (not with --model or --form); a prior the samples no longer "
-          "fit is reported (PRIOR_MISMATCH, poor)"},
+          "prior's model and form (not with --form, nor with a --model but auto); a prior the "
+          "samples no longer fit is reported (PRIOR_MISMATCH, poor)"},
          [](O& o, V v) {
            if (v.empty()) throw std::invalid_argument("is not a file name");
            o.prior = v;

@@ -8,6 +8,7 @@
 #include <unistd.h>
 #include "daemon_harness.hpp"
 #include "help_text.hpp"
+#include "linked_tty.hpp"
 #include "markdown.hpp"
 #include "old_session_files.hpp"
 #include "temp_dir.hpp"
@@ -326,6 +327,29 @@ TEST(Storage, TornLastLineIsDroppedAndCounted) {
   EXPECT_EQ(damaged.bad_lines, 2u);
 }
 
+// session.json's count is reserved, so 1000 samples take room for 1000, not the 1024 a growing
+// vector doubles to; a count beyond what the file's bytes can hold (6 a line at least) reserves
+// only what they can, so a damaged count of 1e12 reads the file instead of throwing bad_alloc.
+TEST(Storage, ReadingSamplesReservesTheRecordedCountNoMoreThanTheFileCanHold) {
+  const TempDir dir("magcald-unit");
+  const fs::path file = dir.path() / "samples.csv";
+  std::string text = "x_uT,y_uT,z_uT\n";
+  for (int i = 0; i < 1000; ++i) storage::append_sample_line(text, {i / 7.0, -i / 3.0, 1});
+  write_text(file, text);
+  const auto recorded = storage::read_samples_csv(file, 1000);
+  EXPECT_EQ(recorded.samples.size(), 1000u);
+  EXPECT_EQ(recorded.samples.capacity(), 1000u);
+  const auto damaged = storage::read_samples_csv(file, 1'000'000'000'000);
+  EXPECT_EQ(damaged.samples.size(), 1000u);
+  EXPECT_LE(damaged.samples.capacity(), text.size() / 6);
+  write_text(file, "x,y,z\n1,2,3\n");
+  const auto tiny = storage::read_samples_csv(file, 1'000'000'000'000);
+  EXPECT_EQ(tiny.samples.size(), 1u);
+  EXPECT_LE(tiny.samples.capacity(), 2u);
+  EXPECT_EQ(storage::read_samples_csv(dir.path() / "none.csv", 1000).samples.capacity(), 0u)
+      << "no file, nothing reserved";
+}
+
 // The reader holds one 64 KiB block: lines that straddle blocks are whole, a line longer than
 // a block is one malformed line (or the torn end), and a second pass reads the same lines.
 TEST(Storage, SamplesReaderJudgesLinesAcrossBlocksAndRereadsTheFile) {
@@ -561,11 +585,9 @@ TEST(DeviceReader, ACommandAskedWhileUnpluggedEndsAtOnceAndIsNotWrittenToTheNext
   const TempDir dir("magcald-unit");
   SessionStore store(dir.path());
   store.load();
-  auto old_port = std::make_unique<magcal::testing::PtyPair>();
-  const fs::path link = dir.path() / "magcal-bridge";  // the udev rule's link
-  fs::create_symlink(old_port->slave_path(), link);
+  magcal::testing::LinkedTty tty("magcald-unit-link");  // the udev rule's link
   DeviceConfig config;
-  config.path = config.display_path = link.string();
+  config.path = config.display_path = tty.path().string();
   config.format = magcal::protocol::Format::binary;
   boost::asio::io_context io;
   DeviceReader device(io, config, store);
@@ -579,11 +601,9 @@ TEST(DeviceReader, ACommandAskedWhileUnpluggedEndsAtOnceAndIsNotWrittenToTheNext
         },
         std::chrono::seconds(20));
   };
-  old_port->close_master();
+  tty.unplug();
   ASSERT_TRUE(run_until([&] { return !device.status().connected; }));
-  magcal::testing::PtyPair new_port;
-  fs::remove(link);
-  fs::create_symlink(new_port.slave_path(), link);
+  tty.plug();
 
   auto asked = device.send_command(magcal::protocol::Command::self_test, {}, std::chrono::hours(1));
   ASSERT_TRUE(ready_now(asked)) << "a command asked while unplugged waits for the I/O thread";
@@ -591,7 +611,7 @@ TEST(DeviceReader, ACommandAskedWhileUnpluggedEndsAtOnceAndIsNotWrittenToTheNext
 
   ASSERT_TRUE(run_until([&] { return device.status().connected; }));
   io.poll();
-  const auto written = commands_written(new_port);
+  const auto written = commands_written(tty.pty());
   ASSERT_EQ(written.size(), 1u);
   EXPECT_EQ(written[0].command, MAGCAL_CMD_IDENTIFY);  // the connect's, not the self-test
   device.stop();
@@ -1421,6 +1441,7 @@ void expect_same_session(const Session& back, const Session& s) {
   EXPECT_EQ(back.chip_source, s.chip_source);
   EXPECT_EQ(back.units, s.units);
   EXPECT_EQ(back.sample_count, s.sample_count);
+  EXPECT_EQ(back.unwritten, s.unwritten);
   EXPECT_EQ(back.hit, s.hit);
   EXPECT_EQ(back.regions_hit, s.regions_hit);
 }
@@ -1444,6 +1465,7 @@ TEST(Session, FromJsonReadsBackEveryFieldToFileJsonWrote) {
   s.chip = "qmc5883l";
   s.units = "gauss";
   s.sample_count = 1234;
+  s.unwritten = UnwrittenSamples{1000, "cannot write samples: No space left on device"};
   for (std::size_t i = 0; i < s.hit.size(); i += 3) s.hit[i] = true;
   s.regions_hit = static_cast<int>(std::count(s.hit.begin(), s.hit.end(), true));
   for (const auto& reason : kStopReasonNames) {
@@ -1468,6 +1490,36 @@ TEST(Session, FromJsonReadsBackEveryFieldToFileJsonWrote) {
   ASSERT_TRUE(read.session) << read.error;
   expect_same_session(*read.session, bare);
   EXPECT_FALSE(read.session->chip_source.has_value());
+  // Every sample written: no record in the file, so a magcald from before it reads the same.
+  EXPECT_FALSE(bare.to_file_json().contains("unwritten_samples"));
+  EXPECT_FALSE(s.to_json().contains("unwritten_samples"));  // the file's, not the API's
+}
+
+// A record of unwritten samples that is not one (a hand edit) loads as none, said in words: the
+// short file then reads as cut, never as unwritten for a reason nobody gave.
+TEST(Session, FromJsonLoadsADamagedUnwrittenRecordAsNone) {
+  const std::string head = R"({"id": "20261201-120000-1", "state": "stopped", "samples": 9, )";
+  const SessionFromJson good = Session::from_json(nlohmann::json::parse(
+      head + R"("unwritten_samples": {"samples_on_disk": 4, "why": "disk full"}})"));
+  ASSERT_TRUE(good.session) << good.error;
+  EXPECT_EQ(good.session->unwritten, (UnwrittenSamples{4, "disk full"}));
+  EXPECT_TRUE(good.ignored.empty());
+  for (const char* record : {R"("x")", R"({"samples_on_disk": -4, "why": "disk full"})",
+                             R"({"samples_on_disk": 4})", R"({"why": "disk full"})"}) {
+    SCOPED_TRACE(record);
+    const SessionFromJson read =
+        Session::from_json(nlohmann::json::parse(head + R"("unwritten_samples": )" + record + "}"));
+    ASSERT_TRUE(read.session) << read.error;
+    EXPECT_FALSE(read.session->unwritten);
+    EXPECT_EQ(read.session->sample_count, 9u);
+    ASSERT_EQ(read.ignored.size(), 1u);
+    EXPECT_NE(read.ignored[0].find("unwritten_samples"), std::string::npos) << read.ignored[0];
+  }
+  const SessionFromJson none =
+      Session::from_json(nlohmann::json::parse(head + R"("unwritten_samples": null})"));
+  ASSERT_TRUE(none.session);
+  EXPECT_FALSE(none.session->unwritten);
+  EXPECT_TRUE(none.ignored.empty());
 }
 
 // The files older magcalds wrote load as they did: their chip_source by the format they were

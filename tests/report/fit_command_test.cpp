@@ -717,7 +717,8 @@ TEST_F(FitCommand, APriorFromAResultJsonIsReadAndKeepsItsK) {
 }
 
 // The re-check's result has the prior's model (an export prints it), and the options a prior
-// decides, --model and --form, are a usage error saying why, not dropped with exit 0.
+// decides, --model and --form, are a usage error saying why, not dropped with exit 0. An
+// explicit --model auto, the default, lets the prior decide and gives the same result.
 TEST_F(FitCommand, APriorsResultHasItsModelAndRefusesTheOptionsItDecides) {
   for (const char* model : {"diagonal", "full"}) {
     const RunResult fitted = run({"--model", model, kBazhin});
@@ -726,12 +727,22 @@ TEST_F(FitCommand, APriorsResultHasItsModelAndRefusesTheOptionsItDecides) {
     const RunResult recheck = run({"--prior", prior.string(), kBazhin});
     ASSERT_EQ(recheck.exit_status, 0) << recheck.err;
     EXPECT_EQ(json::parse(recheck.out)["calibration"]["model"], model);
+    for (const std::vector<std::string>& automatic :
+         {std::vector<std::string>{"--model", "auto"}, {"--model", "full", "--model=auto"}}) {
+      std::vector<std::string> args = automatic;
+      args.insert(args.end(), {"--prior", prior.string(), kBazhin});
+      const RunResult spelled = run(args);
+      ASSERT_EQ(spelled.exit_status, 0) << spelled.err;
+      EXPECT_EQ(spelled.out, recheck.out);
+    }
   }
   const std::string prior = (dir_ / "diagonal.json").string();
   for (const std::vector<std::string>& options : {std::vector<std::string>{"--model", "offset"},
                                                   {"--form", "upper"},
-                                                  {"--model", "auto"},
-                                                  {"--form", "upper", "--model", "offset"}}) {
+                                                  {"--model", "full"},
+                                                  {"--model", "auto", "--model", "diagonal"},
+                                                  {"--form", "upper", "--model", "offset"},
+                                                  {"--form", "symmetric", "--model", "auto"}}) {
     std::vector<std::string> args = options;
     args.insert(args.end(), {"--prior", prior, kBazhin});
     const RunResult r = run(args);
@@ -1167,11 +1178,36 @@ TEST_F(FitCommand, WithoutOutlierRejectionAFarSampleIsNamedAsTheReasonNotALine) 
     EXPECT_EQ(r.exit_status, 1) << r.err;
     EXPECT_EQ(json::parse(r.out)["error"]["code"], "OUTLIERS_DOMINATE") << r.out;
     EXPECT_NE(r.err.find("cannot calibrate (OUTLIERS_DOMINATE): one sample far from the rest "
-                         "(sample 348) dominates their spread"),
+                         "(sample 348, 1e+10 1e+10 1e+10) dominates their spread"),
               std::string::npos)
         << r.err;
-    EXPECT_NE(r.err.find("drop --no-outlier-rejection or remove it"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("outlier rejection would drop it: drop --no-outlier-rejection or remove "
+                         "it"),
+              std::string::npos)
+        << r.err;
     EXPECT_EQ(r.err.find("all samples lie on a line"), std::string::npos) << r.err;
+  }
+}
+
+// A sample beyond the magnitudes the fit takes (1e30) after the capture: without outlier
+// rejection the refusal names it, its value and that rejection would drop it, instead of
+// asking for smaller units for all 348; the same with the file read again per pass.
+TEST_F(FitCommand, WithoutOutlierRejectionASampleTooLargeToFitIsNamedWithItsValue) {
+  const fs::path path = write_file("huger.txt", slurp(kBazhin) + "1e32 1e32 1e32\n");
+  EXPECT_EQ(run({path.string()}).exit_status, 0);
+  for (const bool low_memory : {false, true}) {
+    SCOPED_TRACE(low_memory);
+    std::vector<std::string> args = {"--no-outlier-rejection", path.string()};
+    if (low_memory) args.insert(args.begin(), "--low-memory");
+    const RunResult r = run(args);
+    EXPECT_EQ(r.exit_status, 1) << r.err;
+    EXPECT_EQ(json::parse(r.out)["error"]["code"], "OUTLIERS_DOMINATE") << r.out;
+    EXPECT_NE(r.err.find("one sample far from the rest (sample 348, 1e+32 1e+32 1e+32) is too "
+                         "large to fit"),
+              std::string::npos)
+        << r.err;
+    EXPECT_NE(r.err.find("outlier rejection would drop it"), std::string::npos) << r.err;
+    EXPECT_EQ(r.err.find("smaller units"), std::string::npos) << r.err;
   }
 }
 
