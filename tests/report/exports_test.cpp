@@ -17,6 +17,7 @@
 
 #include "magcal/report/acceptance.hpp"
 #include "magcal/report/report.hpp"
+#include "text_files.hpp"
 
 namespace magcal::report {
 namespace {
@@ -357,6 +358,60 @@ TEST(ArdupilotExport, EveryLineReachesTheDefaultsLoaderWhole) {
       EXPECT_NE(without_blanks(joined).find("#label:" + without_blanks(label) + "#"),
                 std::string::npos)
           << joined;
+    }
+  }
+}
+
+TEST(Export, ALabelOfMultiByteCharactersSurvivesWholeInEveryExport) {
+  // The longest labels /start takes (200 bytes) of 2-, 3- and 4-byte characters, and one that
+  // mixes them so a line's end falls on each kind: the ArduPilot export wraps its comment lines
+  // at 97 bytes, which must fall between characters.
+  for (const std::string& label : {[] {
+                                     std::string s;
+                                     for (int i = 0; i < 100; ++i) s += "\u00e9";  // é
+                                     return s;
+                                   }(),
+                                   [] {
+                                     std::string s;
+                                     for (int i = 0; i < 66; ++i) s += "\u20ac";  // €
+                                     return s;
+                                   }(),
+                                   [] {
+                                     std::string s;
+                                     for (int i = 0; i < 50; ++i) s += "\U0001D11E";  // 𝄞
+                                     return s;
+                                   }(),
+                                   [] {
+                                     std::string s = "x";
+                                     while (s.size() < 190) s += "\u00e9\u20ac\U0001D11E";
+                                     return s;
+                                   }()}) {
+    json result = result_json_for(symmetric_test_K(), Eigen::Vector3d(-63.16, -209.61, -38.62),
+                                  480.0, Units::milligauss);
+    result["session_id"] = "20261224-083506-1";
+    result["label"] = label;
+    for (const ExportFormat format :
+         {ExportFormat::json, ExportFormat::c, ExportFormat::ardupilot, ExportFormat::px4}) {
+      const std::string text = render_export(result, format, {});
+      ASSERT_TRUE(testing::is_utf8(text)) << to_string(format) << ":\n" << text;
+      if (format == ExportFormat::json) {
+        EXPECT_EQ(json::parse(text)["label"], label);
+        continue;
+      }
+      // The comment lines joined again where the ArduPilot export continued one (it may break
+      // at the blank after "label:"; these labels have none of their own).
+      std::string joined;
+      std::istringstream lines(text);
+      for (std::string line; std::getline(lines, line);) {
+        if (format == ExportFormat::ardupilot && line.rfind("#   ", 0) == 0)
+          joined += line.substr(4);
+        else
+          joined += "\n" + line;
+      }
+      std::erase(joined, ' ');
+      EXPECT_NE(joined.find("label:" + label + "\n"), std::string::npos)
+          << to_string(format) << ":\n"
+          << text;
     }
   }
 }
