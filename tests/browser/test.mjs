@@ -30,6 +30,10 @@
 // axe in the light and the dark scheme.
 // Part 9 (a bridge swapped for another chip's): the status line, the history and the live card
 // say why the session stopped in words, and so does the map for a session without a live fit.
+// Part 10 (a prior): a fit with a prior whose K does not fit names the prior session, says K was
+// kept and asks for a fit without the prior, not a new session; the page's Fit is good; every
+// issue code has its own advice; "sensor now" is current only while collecting; a verification
+// goes when the next session starts.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
@@ -1514,6 +1518,107 @@ async function partReasons(context) {
   await page.close();
 }
 
+// ------------------------------------------------------------------ part 10: a prior
+
+// A fit with a prior whose K does not fit the samples (the diagonal model's K: the simulator's
+// soft iron is sheared, 0.12 off the diagonal): the result names the prior session and that K was kept, and the
+// guidance asks for a fit without the prior, not for a new session; the page's Fit (no prior) on
+// the same samples is good. Every issue code gets its own advice. "Sensor now" is current only
+// while a session collects, and a verification goes when the next session starts.
+async function partPrior(context) {
+  const { base } = await startDaemon('prior');
+  const page = await context.newPage();
+  const problems = watchPage(page, 'prior');
+  await page.goto(`${base}/`);
+  await waitFor('the live stream', async () => (await data(page, 'body', 'connection')) === 'live');
+  const glyph = async () => ({
+    current: await data(page, '#glyph-now', 'current'), caption: await text(page, '#glyph-now-caption'),
+    label: await page.locator('#glyph-now').getAttribute('aria-label'), marker: await data(page, '#coverage', 'marker'),
+  });
+  const session = await apiPost(base, '/start', {}, { label: 'browser prior', max_samples: 1500 });
+  await waitFor('the sensor now while collecting', async () => (await glyph()).current === 'true', 20000);
+  const collecting = await glyph();
+  check(collecting.caption === 'sensor now' && /along the sensor's/.test(collecting.label) && collecting.marker !== '',
+        `prior: while collecting the sensor-now glyph and the marker are current ("${collecting.label}")`);
+  await waitFor('the session to stop at its limit', async () => (await text(page, '#state')) === 'stopped', 30000);
+  await waitFor('the glyph after the stop', async () => (await data(page, '#glyph-now', 'current')) === 'false', 5000);
+  const stopped = await glyph();
+  check(stopped.caption === 'sensor: not current' && /not current, no session collects/.test(stopped.label) &&
+            stopped.marker === '',
+        `prior: after the stop no sample is fetched, and the glyph and marker are not shown as current`,
+        JSON.stringify(stopped));
+
+  await apiPost(base, '/fit', {}, { model: 'diagonal' });
+  const mismatch = await apiPost(base, '/fit', {}, { prior: session.id });
+  const codes = mismatch.quality.issues.map((issue) => issue.code);
+  check(codes.includes('PRIOR_MISMATCH') && mismatch.quality.verdict === 'poor' && mismatch.prior.session_id === session.id,
+        `prior: a diagonal K as the prior does not fit (verdict ${mismatch.quality.verdict}, ${codes.join(', ')})`);
+  await waitFor('the prior fit on the page', async () => (await data(page, '#verdict', 'verdict')) === 'poor' &&
+                                                        (await data(page, '#result-card', 'binding')) === 'current', 10000);
+  await checkResultMatches(page, await apiJson(base, '/result'), 'prior');
+  const meta = await text(page, '#result-meta');
+  const binding = await text(page, '#result-binding');
+  check(meta.includes(`K kept from the prior, session ${session.id}`) &&
+            binding.includes(`with the prior of session ${session.id}: its K kept`),
+        `prior: the result says K is the prior session's ("${meta}"; "${binding}")`);
+  let guide = '';
+  let live = '';
+  try {
+    await waitFor('the guidance of the prior fit', async () => {
+      guide = await text(page, '#guide-text');
+      live = await text(page, '#live-ready');
+      return guide.includes('prior') && live.includes('prior');
+    }, 5000);
+  } catch (_) {
+    // reported by the check below, with both texts
+  }
+  const refit = /no longer fits these samples.*no new session is needed: press Fit, which fits these samples without a prior/;
+  check(refit.test(guide) && refit.test(live) && !/start a new session|regions it missed/i.test(guide + live),
+        `prior: a prior that does not fit asks for Fit without it, not a new session ("${guide}")`, live);
+
+  await page.click('#fit');
+  await waitFor('the page\'s own fit', async () => !(await text(page, '#result-meta')).includes('prior'), 20000);
+  const own = await apiJson(base, '/result');
+  await checkResultMatches(page, own, 'prior, then Fit');
+  await waitFor('the guidance of the page\'s fit', async () => (await text(page, '#guide-text')).includes(`verdict ${own.quality.verdict}`), 5000);
+  const ownGuide = await text(page, '#guide-text');
+  check(own.quality.verdict === 'good' && !own.prior && /Download the calibration/.test(ownGuide) &&
+            /Fitted on all \d+ samples of this session\.$/.test(await text(page, '#result-binding')),
+        `prior: the page's Fit on the same samples is good, with no prior named ("${ownGuide}")`);
+
+  // One table of advice: each code's own words, and only low coverage speaks of missed regions.
+  const advice = await page.evaluate(async () => {
+    const { afterFit } = await import('/static/guide.js');
+    const { ISSUE_ADVICE } = await import('/static/issue_advice.js');
+    return Object.keys(ISSUE_ADVICE).map((code) => [code, ISSUE_ADVICE[code], afterFit({
+      quality: { verdict: 'poor', issues: [{ code }] }, coverage: { regions_total: 100, regions_hit: 93 } }).next]);
+  });
+  const wrong = advice.filter(([code, words, next]) => (words ? !next.includes(words.replace('the regions', 'the 7 regions')) : /and in it/.test(next)) ||
+                                                    /regions it missed/.test(next) !== (code === 'LOW_COVERAGE'));
+  check(advice.length === 9 && wrong.length === 0 && new Set(advice.map(([, , next]) => next)).size === 9,
+        'prior: every issue code gets its own advice, the missed regions only for low coverage',
+        JSON.stringify(wrong.length ? wrong : advice));
+
+  // A verification of the next session goes when the one after it starts.
+  await page.click('#start-form details.options summary');
+  await page.fill('#max-samples', '300');
+  await page.click('#start');
+  await waitFor('the second session to stop', async () => (await text(page, '#state')) === 'stopped' &&
+                                                        (await text(page, '#session-id')).split(' ')[0] !== session.id, 30000);
+  const second = (await apiJson(base, '/status')).session.id;
+  await page.click('#verify');
+  await waitFor('the verification', async () => !(await page.locator('#verify-result').isHidden()), 15000);
+  check(await data(page, '#verify-result', 'session') === second, `prior: Verify shows its verification of ${second}`);
+  await checkAxe(page, 'a prior refitted, a verification shown');
+  await page.click('#start');
+  await waitFor('the third session', async () => !['', session.id, second].includes((await text(page, '#session-id')).split(' ')[0]), 15000);
+  await waitFor('the verification to go', async () => page.locator('#verify-result').isHidden(), 5000);
+  check(await page.locator('#verify-result').textContent() === '',
+        'prior: the verification of the previous session goes when the next one starts');
+  check(problems.length === 0, 'prior: no page errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+}
+
 // ------------------------------------------------------------------ part 2: with a token
 
 async function partToken(context) {
@@ -1573,7 +1678,7 @@ async function partToken(context) {
 // Every part in the order run; `--parts restart,guidance` runs those only (ctest runs all).
 const PARTS = { open: partOpen, restart: partRestart, guidance: partGuidance, gone: partDeviceGone,
                 units: partUnits, history: partHistory, device: partDevice, reasons: partReasons,
-                token: partToken };
+                prior: partPrior, token: partToken };
 const partsIndex = process.argv.indexOf('--parts');
 const chosen = partsIndex < 0 ? Object.keys(PARTS) : process.argv[partsIndex + 1].split(',');
 

@@ -16,7 +16,8 @@ target_link_libraries(daemon_unit_test
 target_compile_definitions(daemon_unit_test PRIVATE
   MAGCAL_DAEMON_README="${PROJECT_SOURCE_DIR}/daemon/README.md"
   MAGCAL_API_MD="${PROJECT_SOURCE_DIR}/web/API.md"
-  MAGCAL_PAGE_STOP_REASONS="${PROJECT_SOURCE_DIR}/web/static/stop_reasons.js")
+  MAGCAL_PAGE_STOP_REASONS="${PROJECT_SOURCE_DIR}/web/static/stop_reasons.js"
+  MAGCAL_PAGE_ISSUE_ADVICE="${PROJECT_SOURCE_DIR}/web/static/issue_advice.js")
 gtest_discover_tests(daemon_unit_test DISCOVERY_TIMEOUT 30)
 
 # The unit's hardening, measured by systemd itself; fails above an exposure of 2.0.

@@ -933,6 +933,32 @@ TEST(SessionNames, ThePageHasWordsForEveryStopReasonOfTheTable) {
   EXPECT_EQ(page_codes, daemon_codes);
 }
 
+// The page has advice for every issue code a fit can give (web/static/issue_advice.js): its
+// table has a key for each to_string(IssueCode) and none other, with words or null.
+TEST(FitNames, ThePageHasAdviceForEveryIssueCode) {
+  const std::string page = read_text(MAGCAL_PAGE_ISSUE_ADVICE);
+  const std::string open = "export const ISSUE_ADVICE = {\n";
+  const auto begin = page.find(open);
+  ASSERT_NE(begin, std::string::npos) << "no ISSUE_ADVICE table in " << MAGCAL_PAGE_ISSUE_ADVICE;
+  const auto end = page.find("\n};", begin);
+  ASSERT_NE(end, std::string::npos);
+  std::istringstream table(page.substr(begin + open.size(), end - begin - open.size()));
+  // One entry a line: `  CODE: 'words',` (quotes escaped inside) or `  CODE: null,`.
+  const std::regex entry(R"(^  ([A-Z_]+): ('([^'\\]|\\.)+'|null),$)");
+  std::set<std::string> page_codes;
+  for (std::string line; std::getline(table, line);) {
+    std::smatch match;
+    ASSERT_TRUE(std::regex_match(line, match, entry)) << "not one entry a line: " << line;
+    EXPECT_TRUE(page_codes.insert(match[1].str()).second) << match[1] << " twice";
+  }
+  std::set<std::string> fit_codes;
+  // prior_mismatch is the enum's last (fit.hpp).
+  for (int code = 0; code <= static_cast<int>(magcal::fit::IssueCode::prior_mismatch); ++code)
+    fit_codes.insert(magcal::fit::to_string(static_cast<magcal::fit::IssueCode>(code)));
+  EXPECT_EQ(fit_codes.size(), 9u);
+  EXPECT_EQ(page_codes, fit_codes);
+}
+
 TEST(StateDir, ASessionDirWithNeitherSessionJsonNorSamplesIsSkippedSayingSo) {
   // What a crash leaves of a session whose session.json never reached the disk: its directory,
   // perhaps a verification. The others load; the counter stays above its id.

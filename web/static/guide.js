@@ -4,6 +4,7 @@
 // fixed arrow beside it) and, on the map, a marker of the current direction. Directions are those of the coverage shown (the fit's
 // calibrated K (m − b) when there is one), in the sensor's axes.
 import { acceptanceState } from './acceptance.js';
+import { ISSUE_ADVICE, issueAdvice } from './issue_advice.js';
 import { $, setText } from './format.js';
 import { prepare } from './canvas.js';
 
@@ -47,16 +48,28 @@ function axisName(d) {
 
 // What a fit of the stopped session says and what to do next, in the guidance's and the live
 // panel's words: {what: "verdict poor (low coverage), acceptance FAIL", next: "Start a new ..."}.
+// The advice follows the issues (issue_advice.js): a prior that no longer fits asks for a fit
+// without it, not for new samples (the other issues were judged with the prior's K, so they say
+// nothing of these samples' own fit).
 export function afterFit(result) {
   const quality = (result && result.quality) || {};
   const verdict = quality.verdict || 'unknown';
-  const issues = (quality.issues || []).map((issue) => String(issue.code).toLowerCase().replaceAll('_', ' '));
+  const codes = (quality.issues || []).map((issue) => String(issue.code));
+  const issues = codes.map((code) => code.toLowerCase().replaceAll('_', ' '));
   const acceptance = acceptanceState(result && result.acceptance);
   const coverage = (result && result.coverage) || {};
   const missing = (coverage.regions_total || 0) - (coverage.regions_hit || 0);
   const what = `verdict ${verdict}${issues.length ? ` (${issues.join(', ')})` : ''}` +
                `${acceptance ? `, acceptance ${acceptance === 'fail' ? 'FAIL' : 'pass'}` : ''}`;
-  const again = `start a new session${missing > 0 ? ` and turn the device through the ${missing} regions it missed` : ''}, then Fit again`;
+  if (codes.includes('PRIOR_MISMATCH')) {
+    const prior = result.prior && result.prior.session_id ? ` of session ${result.prior.session_id}` : '';
+    return { what, next: `Do not use it: the prior's K${prior} no longer fits these samples (the soft iron ` +
+                         `changed); ${issueAdvice('PRIOR_MISMATCH')}.` };
+  }
+  const todo = [...new Set(codes.map(issueAdvice).filter(Boolean))]
+      .map((advice) => (advice === ISSUE_ADVICE.LOW_COVERAGE && missing > 0
+        ? advice.replace('the regions', `the ${missing} regions`) : advice));
+  const again = `start a new session${todo.length ? ` and in it ${todo.join('; ')}` : ''}, then Fit again`;
   let next;
   if (verdict === 'good' && acceptance !== 'fail') {
     next = 'Download the calibration from the result below (JSON, C, ArduPilot, PX4), or Start a new session to Verify it.';
@@ -69,7 +82,7 @@ export function afterFit(result) {
 }
 
 // Renders the guidance. coverage: the one the map shows; current: unit direction of the latest
-// sample (or null); state: the daemon's (idle, collecting, stopped); device: deviceCondition()
+// sample while it is the sensor's now (or null); state: the daemon's (idle, collecting, stopped); device: deviceCondition()
 // of /status device; fitted: the stopped session's own result, or null. A pose is asked for only
 // while collecting with the device sending: after a stop no turn adds samples, so what is left is
 // to fit (or, once fitted, what its verdict says); with the device gone no turn is recorded, and
@@ -117,12 +130,15 @@ export function renderGuide({ coverage, current, state, device, fitted }) {
                 `the equator (south of it: up and to the north). ${want.near} of the ${want.missing} missing ` +
                 'regions lie within 60° of that pose.');
   }
+  // Samples are fetched only while a session collects: after a stop the sensor may still turn,
+  // so the direction last seen is not its pose now.
+  const notFed = state === 'stopped' || state === 'idle';
   const nowUnknown = gone && state === 'collecting'
     ? `not current, ${device.state === 'stale' ? 'the device sends nothing' : 'the device is disconnected'}`
-    : 'not known yet';
+    : notFed ? 'not current, no session collects' : 'not known yet';
   // The caption too: a glyph of the sensor with no arrow would read as "now" otherwise.
   $('glyph-now').dataset.current = current ? 'true' : 'false';
-  setText('glyph-now-caption', gone && state === 'collecting' ? 'sensor: not current' : 'sensor now');
+  setText('glyph-now-caption', (gone && state === 'collecting') || notFed ? 'sensor: not current' : 'sensor now');
   drawGlyph($('glyph-now'), current, 'now', nowUnknown);
   drawGlyph($('glyph-want'), want && !want.done ? want.direction : null, 'wanted',
             state === 'stopped' ? 'none, the session stopped'

@@ -19,7 +19,7 @@ import * as live from './live.js';
 import * as result from './result.js';
 import * as samples from './samples.js';
 import { wireDownloads } from './exports.js';
-import { renderVerification } from './verify.js';
+import * as verify from './verify.js';
 import { deviceCondition, renderButtons, renderConnection, renderStatus, wireCounters } from './state.js';
 import { runEvents } from './stream.js';
 
@@ -71,8 +71,9 @@ function render(status) {
   result.onStatus(status);
   const [coverage, source, calibration] = coverageToShow(status);
   renderCoverage(coverage, source, status.session);
-  // With the device gone the newest sample is not where the sensor points now.
-  const current = sensor.gone ? null : currentDirection(status, calibration);
+  // The newest sample is where the sensor points now only while samples come: with the device
+  // gone, or with no session collecting (no sample is fetched then, /status has none), it is not.
+  const current = sensor.gone || status.state !== 'collecting' ? null : currentDirection(status, calibration);
   setMarker(current);
   renderGuide({ coverage, current, state: status.state, device: sensor, fitted });
   renderButtons(status, reachable, busy);
@@ -81,6 +82,7 @@ function render(status) {
   samples.onStatus(status);
   history.onStatus(status);
   device.onStatus(status);
+  verify.onStatus(status);
 }
 
 // One coverage definition on screen: the fit's (directions of the calibrated samples K (m - b),
@@ -179,7 +181,7 @@ function wireButtons() {
   $('verify').addEventListener('click', keepFocus($('verify'), () => {
     const by = lastStatus && lastStatus.latest_result ? lastStatus.latest_result.session_id : null;
     const on = lastStatus && lastStatus.session ? lastStatus.session.id : null;
-    return post('/verify', { calibration: 'latest' }, (reply) => renderVerification(reply, by, on));
+    return post('/verify', { calibration: 'latest' }, (reply) => verify.renderVerification(reply, by, on));
   }));
   wireDownloads(() => (lastStatus ? lastStatus.state : undefined));
 }

@@ -63,10 +63,13 @@ function bind(status) {
     if (!session || session.id !== shown.sessionId) next = 'other';
     else if (session.state === 'collecting' || (typeof fittedOn === 'number' && fittedOn < session.samples)) next = 'preliminary';
     else next = 'current';
+    // With a prior, K is that session's: say so wherever the fit is described.
+    const priorId = pick(shown.result, 'prior.session_id');
+    const kept = priorId ? ` with the prior of session ${priorId}: its K kept, only b and the field scale fitted` : '';
     const note = {
-      current: `Fitted on all ${fittedOn} samples of this session.`,
+      current: `Fitted on all ${fittedOn} samples of this session${kept}.`,
       preliminary: `Preliminary: fitted on ${fittedOn} of ${session ? session.samples : '?'} samples` +
-                       `${session && session.state === 'collecting' ? ' while collecting' : ''}; fit again when done.`,
+                       `${session && session.state === 'collecting' ? ' while collecting' : ''}${kept}; fit again when done.`,
       other: `From session ${shown.sessionId}, not the session shown (${session ? session.id : 'none'}): ` +
                  'not applied to its samples. Fit to calibrate this session.',
     }[next];
@@ -118,7 +121,9 @@ function renderResult({ result, sessionId, fittedAt }) {
 
   const model = pick(result, 'calibration.model', 'model');
   const form = pick(result, 'calibration.form', 'form');
+  const prior = pick(result, 'prior.session_id');
   setText('result-meta', [model && `model ${model}`, form && `form ${form}`, `session ${sessionId}`,
+                          prior && `K kept from the prior, session ${prior}`,
                           fittedAt && `fitted ${fittedAt}`].filter(Boolean).join(' · '));
 
   const issues = pick(result, 'quality.issues', 'issues') || [];

@@ -8,6 +8,7 @@ import { $, escapeHtml, fmt, unitName } from './format.js';
 export function renderVerification(reply, calibratedBy, verifiedOn) {
   const card = $('verify-result');
   card.hidden = false;
+  card.dataset.session = verifiedOn || '';
   const v = reply.verification || {};
   const r = reply.residuals || {};
   const c = reply.coverage || {};
@@ -27,4 +28,15 @@ export function renderVerification(reply, calibratedBy, verifiedOn) {
       `${unit ? `<dt>sample units</dt><dd>${escapeHtml(unit)}</dd>` : ''}` +
       '</dl>' +
       acceptanceChecks(acceptance);
+}
+
+// On every status: a verification is of the session it verified; once another session is on
+// screen (the next Start) it no longer says anything of these samples, so it goes.
+export function onStatus(status) {
+  const card = $('verify-result');
+  if (card.hidden || (status.session && status.session.id === card.dataset.session)) return;
+  card.hidden = true;
+  card.innerHTML = '';
+  delete card.dataset.session;
+  delete card.dataset.pass;
 }
