@@ -34,6 +34,9 @@
 // kept and asks for a fit without the prior, not a new session; the page's Fit is good; every
 // issue code has its own advice; "sensor now" is current only while collecting; a verification
 // goes when the next session starts.
+// Part 11 (streams): a fifth page over the stream limit says too many pages are open, reads
+// /status meanwhile with its buttons usable, and goes live once a stream closes; behind a relay
+// that holds traffic the pill says "trying now" while an attempt hangs.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
@@ -1619,6 +1622,113 @@ async function partPrior(context) {
   await page.close();
 }
 
+// ------------------------------------------------------------------ part 11: streams
+
+// A TCP relay in front of a daemon that can hold traffic: while held, bytes queue both ways and
+// new connections are accepted but get nothing (a network that hangs, not one that refuses);
+// released, everything queued flows. Returns {port, hold(), release(), close()}.
+async function holdingRelay(target) {
+  const pairs = new Set();
+  let held = false;
+  const flush = (pair) => {
+    if (held) return;
+    for (const [queue, to] of [[pair.up, pair.server], [pair.down, pair.client]]) while (queue.length) to.write(queue.shift());
+  };
+  const server = net.createServer((client) => {
+    const upstream = net.connect(target, '127.0.0.1');
+    const pair = { client, server: upstream, up: [], down: [] };
+    pairs.add(pair);
+    client.on('data', (chunk) => { pair.up.push(chunk); flush(pair); });
+    upstream.on('data', (chunk) => { pair.down.push(chunk); flush(pair); });
+    client.on('close', () => { upstream.destroy(); pairs.delete(pair); });
+    upstream.on('close', () => client.destroy());
+    client.on('error', () => {});
+    upstream.on('error', () => {});
+  });
+  await new Promise((resolve) => server.listen(0, '127.0.0.1', resolve));
+  const close = () => new Promise((resolve) => {
+    for (const pair of pairs) pair.client.destroy();
+    server.close(resolve);
+  });
+  cleanups.push(close);
+  return {
+    port: server.address().port,
+    hold: () => { held = true; },
+    release: () => { held = false; for (const pair of pairs) flush(pair); },
+    close,
+  };
+}
+
+// Four /events streams held open (the default limit): a fifth page is told too many pages are
+// open and that it retries, not that the daemon is unreachable; it shows /status meanwhile and
+// its buttons work; it goes live once a stream closes. Behind a relay that holds the traffic,
+// the pill says "trying now" while an attempt hangs, not "retry in 0 s".
+async function partStreams(context) {
+  const { base, port } = await startDaemon('streams');
+  const streams = [];
+  for (let i = 0; i < 4; i++) {
+    const controller = new AbortController();
+    const response = await fetch(`${base}/events`, { signal: controller.signal });
+    check(response.status === 200, `streams: stream ${i + 1} of 4 open`);
+    const reader = response.body.getReader();
+    (async () => { try { for (;;) if ((await reader.read()).done) break; } catch (_) { /* aborted */ } })();
+    streams.push(controller);
+  }
+  const refused = await fetch(`${base}/events`);
+  check(refused.status === 503 && (await refused.json()).error.code === 'TOO_MANY_STREAMS',
+        `streams: a fifth stream is refused (${refused.status}, Retry-After ${refused.headers.get('retry-after')})`);
+  const page = await context.newPage();
+  const problems = watchPage(page, 'streams', true, '503');
+  await page.goto(`${base}/`);
+  await waitFor('the page over the limit', async () => (await data(page, 'body', 'connection')) === 'full', 15000);
+  await waitFor('the status read instead', async () => (await text(page, '#state')) === 'idle', 10000);
+  const pill = await text(page, '#stream');
+  const banner = await text(page, '#conn-banner');
+  check(/^too many pages · (retry in \d s|trying now)$/.test(pill) && /^Too many pages are open on this daemon \(at most 4 \/events streams/.test(banner) &&
+            /retries the live stream/.test(banner) && !/unreachable/i.test(pill + banner),
+        `streams: the fifth page says too many pages are open and that it retries ("${pill}"; "${banner}")`);
+  check(await page.locator('[data-stale]').count() === 0 && !(await page.locator('#start').isDisabled()) &&
+            (await data(page, '#device', 'connected')) === 'true',
+        'streams: meanwhile nothing is greyed, the device is shown and Start is enabled');
+  await checkAxe(page, 'too many pages open');
+  await page.click('#start-form details.options summary');
+  await page.fill('#max-samples', '200');
+  await page.click('#start');
+  await waitFor('Start from the page over the limit', async () => (await apiJson(base, '/status')).state !== 'idle', 10000);
+  await waitFor('the page to show the session', async () => ['collecting', 'stopped'].includes(await text(page, '#state')), 10000);
+  check(await page.locator('#error').isHidden(), `streams: Start works from the page over the limit (${await text(page, '#state')})`);
+  streams.pop().abort();
+  await waitFor('the page to go live', async () => (await data(page, 'body', 'connection')) === 'live', 15000);
+  check(await page.locator('#conn-banner').isHidden() && await text(page, '#stream') === 'live',
+        'streams: once a stream closes the page goes live and the banner goes');
+  for (const controller of streams) controller.abort();
+  await page.close();
+
+  const relay = await holdingRelay(port);
+  const held = await context.newPage();
+  const heldProblems = watchPage(held, 'streams, held', true, '503');
+  await held.goto(`http://127.0.0.1:${relay.port}/`);
+  await waitFor('the page through the relay', async () => (await data(held, 'body', 'connection')) === 'live', 15000);
+  relay.hold();
+  await waitFor('the held page to see the stream silent', async () => (await data(held, 'body', 'connection')) === 'down', 10000, 50);
+  // Each attempt hangs until its watchdog (3 s): sampled until one is seen hanging.
+  const seen = new Set();
+  await waitFor('an attempt that hangs', async () => {
+    const now = await text(held, '#stream');
+    seen.add(now);
+    return now === 'unreachable · trying now';
+  }, 20000, 100);
+  check(![...seen].some((said) => /retry in 0 s/.test(said)),
+        `streams: while an attempt hangs the pill says "trying now" (seen: ${[...seen].join(' | ')})`);
+  relay.release();
+  await waitFor('the held page to come back', async () => (await data(held, 'body', 'connection')) === 'live', 20000);
+  check(true, 'streams: the held page is live again once the relay lets traffic through');
+  await held.close();
+  await relay.close();
+  check(problems.length === 0 && heldProblems.length === 0, 'streams: no page errors or requests leaving the rig',
+        [...problems, ...heldProblems].join('; '));
+}
+
 // ------------------------------------------------------------------ part 2: with a token
 
 async function partToken(context) {
@@ -1678,7 +1788,7 @@ async function partToken(context) {
 // Every part in the order run; `--parts restart,guidance` runs those only (ctest runs all).
 const PARTS = { open: partOpen, restart: partRestart, guidance: partGuidance, gone: partDeviceGone,
                 units: partUnits, history: partHistory, device: partDevice, reasons: partReasons,
-                prior: partPrior, token: partToken };
+                prior: partPrior, streams: partStreams, token: partToken };
 const partsIndex = process.argv.indexOf('--parts');
 const chosen = partsIndex < 0 ? Object.keys(PARTS) : process.argv[partsIndex + 1].split(',');
 

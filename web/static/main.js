@@ -117,7 +117,8 @@ function currentDirection(status, calibration) {
 }
 
 function onConnection(conn) {
-  reachable = conn.state === 'live';
+  // Over the stream limit the daemon still answers: its /status is shown and POSTs work.
+  reachable = conn.state !== 'down';
   if (!reachable) {
     clearTimeout(renderTimer);  // nothing from before the drop is shown after it
     renderTimer = 0;

@@ -82,9 +82,25 @@ function renderCounters(counters) {
   }
 }
 
-let countdown = 0;  // interval updating "retrying in N s"
+let countdown = 0;  // interval updating "retry in N s"
+let countdownEnd = 0;  // timeout saying "trying now" once the retry is due
 
-// conn: {state: 'live'} or {state: 'down', since: Date, retryAt: Date}.
+// What the pill says until the next try: the seconds left, then "trying now" while the attempt
+// runs (it may hang for seconds on a held network).
+function retryWords(retryAt) {
+  const seconds = Math.ceil((retryAt - Date.now()) / 1000);
+  return seconds > 0 ? `retry in ${seconds} s` : 'trying now';
+}
+
+function startCountdown(prefix, retryAt) {
+  const tell = () => setText('stream', `${prefix} · ${retryWords(retryAt)}`);
+  tell();
+  countdown = setInterval(tell, 1000);
+  countdownEnd = setTimeout(tell, Math.max(0, retryAt - Date.now()) + 1);
+}
+
+// conn: {state: 'live'}, {state: 'full', message, retryAt} (the daemon answers, but refused
+// this page a stream: too many are open) or {state: 'down', since: Date, retryAt: Date}.
 export function renderConnection(conn) {
   const down = conn.state === 'down';
   document.body.dataset.connection = conn.state;
@@ -95,32 +111,39 @@ export function renderConnection(conn) {
   const stream = $('stream');
   const banner = $('conn-banner');
   clearInterval(countdown);
-  if (!down) {
+  clearTimeout(countdownEnd);
+  if (conn.state === 'live') {
     stream.dataset.state = 'live';
     stream.textContent = 'live';
     banner.hidden = true;
     banner.textContent = '';
+    delete banner.dataset.since;
+    return;
+  }
+  if (conn.state === 'full') {
+    // Reachable: the figures are /status's, read once per retry, and the buttons work.
+    stream.dataset.state = 'full';
+    banner.textContent = `Too many pages are open on this daemon (${conn.message}): this one reads ` +
+                         'the status every few seconds instead of live, and retries the live stream. Close ' +
+                         'another page of it to make room.';
+    delete banner.dataset.since;
+    banner.hidden = false;
+    startCountdown('too many pages', conn.retryAt);
     return;
   }
   stream.dataset.state = 'down';
-  stream.textContent = 'unreachable';
   // What the daemon last said about the device may no longer be true.
   const device = $('device');
   device.dataset.connected = 'unknown';
   device.textContent = 'device ?';
   setText('frame-age', '—');
   const since = `Daemon unreachable since ${clockTime(conn.since)}`;
-  const tell = () => {
-    const seconds = Math.max(0, Math.ceil((conn.retryAt - Date.now()) / 1000));
-    setText('stream', `unreachable · retry in ${seconds} s`);
-  };
   if (banner.hidden || !banner.textContent.startsWith(since)) {
     banner.textContent = `${since}; the figures below are as they were then.`;
   }
   banner.dataset.since = conn.since.toISOString();
   banner.hidden = false;
-  tell();
-  countdown = setInterval(tell, 1000);
+  startCountdown('unreachable', conn.retryAt);
 }
 
 // Buttons that act on the daemon: enabled only while it is reachable, nothing is in flight, and

@@ -2,6 +2,9 @@
 // which EventSource cannot), hands each status on, and says whether the daemon is reachable.
 // A stream that ends, errs or falls silent marks the daemon unreachable at once; retries back
 // off (0.5 s doubling to 5 s, with a little jitter so several pages do not retry in step).
+// A daemon that refuses the stream because too many are open (503 TOO_MANY_STREAMS) is
+// reachable: the page reads /status once per retry meanwhile, so it stays usable, and tries the
+// stream again after the reply's Retry-After.
 import { api, errorText, tokenPending } from './api.js';
 import { sleep } from './format.js';
 
@@ -10,12 +13,15 @@ const RETRY_FIRST_MS = 500;
 const RETRY_MAX_MS = 5000;
 const RETRY_JITTER = 0.1;  // ± fraction of each wait
 
-// onStatus(status): every status event. onConnection({state, since, retryAt}): state 'live' or
-// 'down' (since: Date the stream was lost; retryAt: Date of the next try).
+// onStatus(status): every status event (or /status reply while the streams are full).
+// onConnection({state, since, retryAt, message}): state 'live', 'full' (too many streams; message:
+// the daemon's, naming the limit) or 'down' (since: Date the stream was lost); retryAt: Date of
+// the next try.
 export async function runEvents(onStatus, onConnection) {
   let retryMs = RETRY_FIRST_MS;
   let downSince = null;
   let attempts = 0;
+  let wasFull = false;  // the last attempt was refused for the stream limit, /status answered
   for (;;) {
     const controller = new AbortController();
     let watchdog = 0;
@@ -27,11 +33,23 @@ export async function runEvents(onStatus, onConnection) {
       }, EVENTS_SILENCE_MS);
     };
     let announced = false;  // onConnection('live') said for this connection
+    let full = null;  // {message, retryMs} when the daemon refused the stream for the limit
+    let statusRead = false;  // ...and answered /status instead
     attempts += 1;
     document.body.dataset.streamAttempts = String(attempts);
     try {
       kick();
       const response = await api('/events', { signal: controller.signal });
+      if (response.status === 503) full = await streamsFull(response);
+      if (full) {
+        const reply = await api('/status', { signal: controller.signal });
+        if (!reply.ok) throw new Error(await errorText(reply));
+        const status = await reply.json();
+        statusRead = true;
+        wasFull = true;
+        onStatus(status);
+        throw new Error(full.message);
+      }
       if (!response.ok || !response.body) throw new Error(await errorText(response));
       const reader = response.body.getReader();
       const decoder = new TextDecoder();
@@ -48,8 +66,9 @@ export async function runEvents(onStatus, onConnection) {
           if (!status) continue;
           if (!announced) {
             announced = true;
-            const reconnected = downSince !== null;
+            const reconnected = downSince !== null || wasFull;
             downSince = null;
+            wasFull = false;
             retryMs = RETRY_FIRST_MS;
             onConnection({ state: 'live', reconnected });
           }
@@ -61,12 +80,37 @@ export async function runEvents(onStatus, onConnection) {
     }
     clearTimeout(watchdog);
     controller.abort();
+    if (full && statusRead) {
+      // Answered, only not streamed: no back-off, the daemon said when to come back.
+      const wait = full.retryMs * (1 + RETRY_JITTER * (2 * Math.random() - 1));
+      downSince = null;
+      retryMs = RETRY_FIRST_MS;
+      onConnection({ state: 'full', message: full.message, retryAt: new Date(Date.now() + wait) });
+      await sleep(wait);
+      continue;
+    }
+    wasFull = false;
     if (downSince === null) downSince = new Date();
     const wait = retryMs * (1 + RETRY_JITTER * (2 * Math.random() - 1));
     onConnection({ state: 'down', since: downSince, retryAt: new Date(Date.now() + wait) });
     await sleep(wait);
     retryMs = Math.min(RETRY_MAX_MS, retryMs * 2);
   }
+}
+
+// {message, retryMs} of a 503 TOO_MANY_STREAMS (the daemon's message names the limit), or null
+// for any other 503 (busy: treated as any failure).
+async function streamsFull(response) {
+  let body = null;
+  try {
+    body = await response.clone().json();
+  } catch (_) {
+    return null;
+  }
+  if (!body || !body.error || body.error.code !== 'TOO_MANY_STREAMS') return null;
+  const after = Number(response.headers.get('Retry-After'));
+  return { message: String(body.error.message || 'too many /events streams'),
+           retryMs: Number.isFinite(after) && after > 0 ? after * 1000 : RETRY_MAX_MS };
 }
 
 // The status JSON of one SSE block, or null (comments, other events, bad JSON).
