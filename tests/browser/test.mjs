@@ -30,6 +30,13 @@
 // axe in the light and the dark scheme.
 // Part 9 (a bridge swapped for another chip's): the status line, the history and the live card
 // say why the session stopped in words, and so does the map for a session without a live fit.
+// Part 10 (a prior): a fit with a prior whose K does not fit names the prior session, says K was
+// kept and asks for a fit without the prior, not a new session; the page's Fit is good; every
+// issue code has its own advice; "sensor now" is current only while collecting; a verification
+// goes when the next session starts.
+// Part 11 (streams): a fifth page over the stream limit says too many pages are open, reads
+// /status meanwhile with its buttons usable, and goes live once a stream closes; behind a relay
+// that holds traffic the pill says "trying now" while an attempt hangs.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
@@ -1514,6 +1521,214 @@ async function partReasons(context) {
   await page.close();
 }
 
+// ------------------------------------------------------------------ part 10: a prior
+
+// A fit with a prior whose K does not fit the samples (the diagonal model's K: the simulator's
+// soft iron is sheared, 0.12 off the diagonal): the result names the prior session and that K was kept, and the
+// guidance asks for a fit without the prior, not for a new session; the page's Fit (no prior) on
+// the same samples is good. Every issue code gets its own advice. "Sensor now" is current only
+// while a session collects, and a verification goes when the next session starts.
+async function partPrior(context) {
+  const { base } = await startDaemon('prior');
+  const page = await context.newPage();
+  const problems = watchPage(page, 'prior');
+  await page.goto(`${base}/`);
+  await waitFor('the live stream', async () => (await data(page, 'body', 'connection')) === 'live');
+  const glyph = async () => ({
+    current: await data(page, '#glyph-now', 'current'), caption: await text(page, '#glyph-now-caption'),
+    label: await page.locator('#glyph-now').getAttribute('aria-label'), marker: await data(page, '#coverage', 'marker'),
+  });
+  const session = await apiPost(base, '/start', {}, { label: 'browser prior', max_samples: 1500 });
+  await waitFor('the sensor now while collecting', async () => (await glyph()).current === 'true', 20000);
+  const collecting = await glyph();
+  check(collecting.caption === 'sensor now' && /along the sensor's/.test(collecting.label) && collecting.marker !== '',
+        `prior: while collecting the sensor-now glyph and the marker are current ("${collecting.label}")`);
+  await waitFor('the session to stop at its limit', async () => (await text(page, '#state')) === 'stopped', 30000);
+  await waitFor('the glyph after the stop', async () => (await data(page, '#glyph-now', 'current')) === 'false', 5000);
+  const stopped = await glyph();
+  check(stopped.caption === 'sensor: not current' && /not current, no session collects/.test(stopped.label) &&
+            stopped.marker === '',
+        `prior: after the stop no sample is fetched, and the glyph and marker are not shown as current`,
+        JSON.stringify(stopped));
+
+  await apiPost(base, '/fit', {}, { model: 'diagonal' });
+  const mismatch = await apiPost(base, '/fit', {}, { prior: session.id });
+  const codes = mismatch.quality.issues.map((issue) => issue.code);
+  check(codes.includes('PRIOR_MISMATCH') && mismatch.quality.verdict === 'poor' && mismatch.prior.session_id === session.id,
+        `prior: a diagonal K as the prior does not fit (verdict ${mismatch.quality.verdict}, ${codes.join(', ')})`);
+  await waitFor('the prior fit on the page', async () => (await data(page, '#verdict', 'verdict')) === 'poor' &&
+                                                        (await data(page, '#result-card', 'binding')) === 'current', 10000);
+  await checkResultMatches(page, await apiJson(base, '/result'), 'prior');
+  const meta = await text(page, '#result-meta');
+  const binding = await text(page, '#result-binding');
+  check(meta.includes(`K kept from the prior, session ${session.id}`) &&
+            binding.includes(`with the prior of session ${session.id}: its K kept`),
+        `prior: the result says K is the prior session's ("${meta}"; "${binding}")`);
+  let guide = '';
+  let live = '';
+  try {
+    await waitFor('the guidance of the prior fit', async () => {
+      guide = await text(page, '#guide-text');
+      live = await text(page, '#live-ready');
+      return guide.includes('prior') && live.includes('prior');
+    }, 5000);
+  } catch (_) {
+    // reported by the check below, with both texts
+  }
+  const refit = /no longer fits these samples.*no new session is needed: press Fit, which fits these samples without a prior/;
+  check(refit.test(guide) && refit.test(live) && !/start a new session|regions it missed/i.test(guide + live),
+        `prior: a prior that does not fit asks for Fit without it, not a new session ("${guide}")`, live);
+
+  await page.click('#fit');
+  await waitFor('the page\'s own fit', async () => !(await text(page, '#result-meta')).includes('prior'), 20000);
+  const own = await apiJson(base, '/result');
+  await checkResultMatches(page, own, 'prior, then Fit');
+  await waitFor('the guidance of the page\'s fit', async () => (await text(page, '#guide-text')).includes(`verdict ${own.quality.verdict}`), 5000);
+  const ownGuide = await text(page, '#guide-text');
+  check(own.quality.verdict === 'good' && !own.prior && /Download the calibration/.test(ownGuide) &&
+            /Fitted on all \d+ samples of this session\.$/.test(await text(page, '#result-binding')),
+        `prior: the page's Fit on the same samples is good, with no prior named ("${ownGuide}")`);
+
+  // One table of advice: each code's own words, and only low coverage speaks of missed regions.
+  const advice = await page.evaluate(async () => {
+    const { afterFit } = await import('/static/guide.js');
+    const { ISSUE_ADVICE } = await import('/static/issue_advice.js');
+    return Object.keys(ISSUE_ADVICE).map((code) => [code, ISSUE_ADVICE[code], afterFit({
+      quality: { verdict: 'poor', issues: [{ code }] }, coverage: { regions_total: 100, regions_hit: 93 } }).next]);
+  });
+  const wrong = advice.filter(([code, words, next]) => (words ? !next.includes(words.replace('the regions', 'the 7 regions')) : /and in it/.test(next)) ||
+                                                    /regions it missed/.test(next) !== (code === 'LOW_COVERAGE'));
+  check(advice.length === 9 && wrong.length === 0 && new Set(advice.map(([, , next]) => next)).size === 9,
+        'prior: every issue code gets its own advice, the missed regions only for low coverage',
+        JSON.stringify(wrong.length ? wrong : advice));
+
+  // A verification of the next session goes when the one after it starts.
+  await page.click('#start-form details.options summary');
+  await page.fill('#max-samples', '300');
+  await page.click('#start');
+  await waitFor('the second session to stop', async () => (await text(page, '#state')) === 'stopped' &&
+                                                        (await text(page, '#session-id')).split(' ')[0] !== session.id, 30000);
+  const second = (await apiJson(base, '/status')).session.id;
+  await page.click('#verify');
+  await waitFor('the verification', async () => !(await page.locator('#verify-result').isHidden()), 15000);
+  check(await data(page, '#verify-result', 'session') === second, `prior: Verify shows its verification of ${second}`);
+  await checkAxe(page, 'a prior refitted, a verification shown');
+  await page.click('#start');
+  await waitFor('the third session', async () => !['', session.id, second].includes((await text(page, '#session-id')).split(' ')[0]), 15000);
+  await waitFor('the verification to go', async () => page.locator('#verify-result').isHidden(), 5000);
+  check(await page.locator('#verify-result').textContent() === '',
+        'prior: the verification of the previous session goes when the next one starts');
+  check(problems.length === 0, 'prior: no page errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+}
+
+// ------------------------------------------------------------------ part 11: streams
+
+// A TCP relay in front of a daemon that can hold traffic: while held, bytes queue both ways and
+// new connections are accepted but get nothing (a network that hangs, not one that refuses);
+// released, everything queued flows. Returns {port, hold(), release(), close()}.
+async function holdingRelay(target) {
+  const pairs = new Set();
+  let held = false;
+  const flush = (pair) => {
+    if (held) return;
+    for (const [queue, to] of [[pair.up, pair.server], [pair.down, pair.client]]) while (queue.length) to.write(queue.shift());
+  };
+  const server = net.createServer((client) => {
+    const upstream = net.connect(target, '127.0.0.1');
+    const pair = { client, server: upstream, up: [], down: [] };
+    pairs.add(pair);
+    client.on('data', (chunk) => { pair.up.push(chunk); flush(pair); });
+    upstream.on('data', (chunk) => { pair.down.push(chunk); flush(pair); });
+    client.on('close', () => { upstream.destroy(); pairs.delete(pair); });
+    upstream.on('close', () => client.destroy());
+    client.on('error', () => {});
+    upstream.on('error', () => {});
+  });
+  await new Promise((resolve) => server.listen(0, '127.0.0.1', resolve));
+  const close = () => new Promise((resolve) => {
+    for (const pair of pairs) pair.client.destroy();
+    server.close(resolve);
+  });
+  cleanups.push(close);
+  return {
+    port: server.address().port,
+    hold: () => { held = true; },
+    release: () => { held = false; for (const pair of pairs) flush(pair); },
+    close,
+  };
+}
+
+// Four /events streams held open (the default limit): a fifth page is told too many pages are
+// open and that it retries, not that the daemon is unreachable; it shows /status meanwhile and
+// its buttons work; it goes live once a stream closes. Behind a relay that holds the traffic,
+// the pill says "trying now" while an attempt hangs, not "retry in 0 s".
+async function partStreams(context) {
+  const { base, port } = await startDaemon('streams');
+  const streams = [];
+  for (let i = 0; i < 4; i++) {
+    const controller = new AbortController();
+    const response = await fetch(`${base}/events`, { signal: controller.signal });
+    check(response.status === 200, `streams: stream ${i + 1} of 4 open`);
+    const reader = response.body.getReader();
+    (async () => { try { for (;;) if ((await reader.read()).done) break; } catch (_) { /* aborted */ } })();
+    streams.push(controller);
+  }
+  const refused = await fetch(`${base}/events`);
+  check(refused.status === 503 && (await refused.json()).error.code === 'TOO_MANY_STREAMS',
+        `streams: a fifth stream is refused (${refused.status}, Retry-After ${refused.headers.get('retry-after')})`);
+  const page = await context.newPage();
+  const problems = watchPage(page, 'streams', true, '503');
+  await page.goto(`${base}/`);
+  await waitFor('the page over the limit', async () => (await data(page, 'body', 'connection')) === 'full', 15000);
+  await waitFor('the status read instead', async () => (await text(page, '#state')) === 'idle', 10000);
+  const pill = await text(page, '#stream');
+  const banner = await text(page, '#conn-banner');
+  check(/^too many pages · (retry in \d s|trying now)$/.test(pill) && /^Too many pages are open on this daemon \(at most 4 \/events streams/.test(banner) &&
+            /retries the live stream/.test(banner) && !/unreachable/i.test(pill + banner),
+        `streams: the fifth page says too many pages are open and that it retries ("${pill}"; "${banner}")`);
+  check(await page.locator('[data-stale]').count() === 0 && !(await page.locator('#start').isDisabled()) &&
+            (await data(page, '#device', 'connected')) === 'true',
+        'streams: meanwhile nothing is greyed, the device is shown and Start is enabled');
+  await checkAxe(page, 'too many pages open');
+  await page.click('#start-form details.options summary');
+  await page.fill('#max-samples', '200');
+  await page.click('#start');
+  await waitFor('Start from the page over the limit', async () => (await apiJson(base, '/status')).state !== 'idle', 10000);
+  await waitFor('the page to show the session', async () => ['collecting', 'stopped'].includes(await text(page, '#state')), 10000);
+  check(await page.locator('#error').isHidden(), `streams: Start works from the page over the limit (${await text(page, '#state')})`);
+  streams.pop().abort();
+  await waitFor('the page to go live', async () => (await data(page, 'body', 'connection')) === 'live', 15000);
+  check(await page.locator('#conn-banner').isHidden() && await text(page, '#stream') === 'live',
+        'streams: once a stream closes the page goes live and the banner goes');
+  for (const controller of streams) controller.abort();
+  await page.close();
+
+  const relay = await holdingRelay(port);
+  const held = await context.newPage();
+  const heldProblems = watchPage(held, 'streams, held', true, '503');
+  await held.goto(`http://127.0.0.1:${relay.port}/`);
+  await waitFor('the page through the relay', async () => (await data(held, 'body', 'connection')) === 'live', 15000);
+  relay.hold();
+  await waitFor('the held page to see the stream silent', async () => (await data(held, 'body', 'connection')) === 'down', 10000, 50);
+  // Each attempt hangs until its watchdog (3 s): sampled until one is seen hanging.
+  const seen = new Set();
+  await waitFor('an attempt that hangs', async () => {
+    const now = await text(held, '#stream');
+    seen.add(now);
+    return now === 'unreachable · trying now';
+  }, 20000, 100);
+  check(![...seen].some((said) => /retry in 0 s/.test(said)),
+        `streams: while an attempt hangs the pill says "trying now" (seen: ${[...seen].join(' | ')})`);
+  relay.release();
+  await waitFor('the held page to come back', async () => (await data(held, 'body', 'connection')) === 'live', 20000);
+  check(true, 'streams: the held page is live again once the relay lets traffic through');
+  await held.close();
+  await relay.close();
+  check(problems.length === 0 && heldProblems.length === 0, 'streams: no page errors or requests leaving the rig',
+        [...problems, ...heldProblems].join('; '));
+}
+
 // ------------------------------------------------------------------ part 2: with a token
 
 async function partToken(context) {
@@ -1573,7 +1788,7 @@ async function partToken(context) {
 // Every part in the order run; `--parts restart,guidance` runs those only (ctest runs all).
 const PARTS = { open: partOpen, restart: partRestart, guidance: partGuidance, gone: partDeviceGone,
                 units: partUnits, history: partHistory, device: partDevice, reasons: partReasons,
-                token: partToken };
+                prior: partPrior, streams: partStreams, token: partToken };
 const partsIndex = process.argv.indexOf('--parts');
 const chosen = partsIndex < 0 ? Object.keys(PARTS) : process.argv[partsIndex + 1].split(',');
 
