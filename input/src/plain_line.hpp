@@ -91,8 +91,10 @@ template <char kFirst>
 // anything else (no digit, 8 digits or more on a side, "12.", "1.2.3"). Needs kLineSlackBytes
 // readable past `end`, the first of them no digit nor '.' (LineStream: the '\n', or a zero).
 [[gnu::always_inline]] inline bool plain_decimal(const char*& p, const char* end, double& value) {
+  // The sign taken without a branch: signs alternate at random in a log, and a mispredicted
+  // branch per number cost more than the rest of its parse (cachegrind's branch simulation).
   const bool negative = *p == '-';
-  if (negative) ++p;
+  p += negative ? 1 : 0;
   const std::uint64_t chunk = load_8_bytes(p);
   // Both found from the one load, neither waiting for the other: the first byte outside
   // '.'..'9' ends the number (the byte at `end` is one), the first non-digit is its point.
@@ -135,7 +137,9 @@ template <char kFirst>
   }
   const double magnitude =
       static_cast<double>(whole) / kPowersOfTen[static_cast<std::size_t>(fraction_digits)];
-  value = negative ? -magnitude : magnitude;
+  // -magnitude, as the sign bit set on a magnitude >= +0 (the same bits, "-0.00" too).
+  value = std::bit_cast<double>(std::bit_cast<std::uint64_t>(magnitude) |
+                                (std::uint64_t{negative} << 63));
   return true;
 }
 
