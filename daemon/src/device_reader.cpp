@@ -58,11 +58,12 @@ DeviceReader::~DeviceReader() {
   close_port();
 }
 
-void DeviceReader::start() {
+std::optional<std::string> DeviceReader::start() {
   try {
     const int fd = open_serial_port(config_.path, config_.baud);
     stream_.assign(fd);
   } catch (const SerialOpenError& error) {
+    if (error.kind() == SerialOpenError::Kind::not_a_port) return error.what();
     // A busy port is waited for like an absent one: exiting would only make systemd restart us
     // every RestartSec for as long as the other holder keeps it.
     {
@@ -74,7 +75,7 @@ void DeviceReader::start() {
                                                   : "; waiting for the device"));
     last_logged_error_ = error.what();
     schedule_reopen();
-    return;
+    return std::nullopt;
   }
   {
     std::lock_guard lock(status_mutex_);
@@ -93,6 +94,7 @@ void DeviceReader::start() {
             " baud");
   read_more();
   identify_on_connect();
+  return std::nullopt;
 }
 
 void DeviceReader::close_port() {

@@ -127,8 +127,11 @@ class DeviceReader {
   DeviceReader& operator=(const DeviceReader&) = delete;
 
   // First open attempt, synchronously. An absent device, and one held by another process, is
-  // waited for (the error shows in status()); never throws SerialOpenError.
-  void start();
+  // waited for (the error shows in status()); never throws SerialOpenError. A path that can
+  // never be a serial port (SerialOpenError::Kind::not_a_port) is not: its message is returned,
+  // nothing is opened or scheduled, and the caller exits. Waiting would wait forever, where a
+  // replug later (status() says what the path is then) is waited for like an unplug.
+  [[nodiscard]] std::optional<std::string> start();
   // Closes the port and stops reconnecting (I/O thread). Every command asked and not yet answered
   // ends `stopping` at once, also one still on its way to the I/O thread, and so does every
   // command asked after it.

@@ -404,7 +404,12 @@ int run(const Options& options, const std::vector<std::string>& args) {
   }
   if (!units_usable(options, device_config, known_format)) return kExitUsage;
   DeviceReader device(io, device_config, store);
-  device.start();
+  if (auto refused = device.start()) {
+    log::error("--device " + *refused + "; --device takes a serial port (/dev/ttyUSB0, " +
+               "/dev/serial/by-id/..., /dev/magcal-bridge) or sim[:key=value,...]; a capture " +
+               "file goes to `magcal fit` or `magcal decode`");
+    return kExitUsage;
+  }
   if (sim) sim->start();
 
   clear_stale_hook_runs(options.state_dir,

@@ -3,11 +3,13 @@
 #include <fcntl.h>
 #include <sys/file.h>
 #include <sys/ioctl.h>
+#include <sys/stat.h>
 #include <termios.h>
 #include <unistd.h>
 
 #include <cerrno>
 #include <cstring>
+#include <filesystem>
 
 namespace magcal::daemon {
 
@@ -52,6 +54,30 @@ std::string errno_text(int error_number) {
   return std::strerror(error_number);
 }
 
+// What a file of `mode` is when it can never be a tty; nullptr for a character device, which
+// only opening it tells (a tty, or /dev/null).
+const char* never_a_tty(mode_t mode) {
+  if (S_ISREG(mode)) return "a regular file";
+  if (S_ISDIR(mode)) return "a directory";
+  if (S_ISFIFO(mode)) return "a FIFO";
+  if (S_ISSOCK(mode)) return "a socket";
+  if (S_ISBLK(mode)) return "a block device";
+  return nullptr;
+}
+
+// `path`, and what it resolves to when a symlink leads elsewhere: the file named is the one
+// found there, which a udev link hides.
+std::string path_and_target(const std::string& path) {
+  std::error_code error;
+  const auto target = std::filesystem::canonical(path, error);
+  if (error || target == std::filesystem::absolute(path, error).lexically_normal()) return path;
+  return path + " (-> " + target.string() + ")";
+}
+
+std::string not_a_port(const std::string& path, const std::string& what) {
+  return path_and_target(path) + " is " + what + ", not a serial port";
+}
+
 }  // namespace
 
 int open_serial_port(const std::string& path, int baud) {
@@ -59,6 +85,12 @@ int open_serial_port(const std::string& path, int baud) {
   if (speed == B0)
     throw SerialOpenError(SerialOpenError::Kind::other,
                           "unsupported baud rate " + std::to_string(baud));
+  // stat follows symlinks, as open does. A path it cannot reach is left to open's error.
+  struct stat info {};
+  if (::stat(path.c_str(), &info) == 0) {
+    if (const char* what = never_a_tty(info.st_mode))
+      throw SerialOpenError(SerialOpenError::Kind::not_a_port, not_a_port(path, what));
+  }
   // O_NOCTTY: a tty must never become our controlling terminal (a hangup would signal us).
   const int fd = ::open(path.c_str(), O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
   if (fd < 0) {
@@ -84,8 +116,14 @@ int open_serial_port(const std::string& path, int baud) {
     fail(SerialOpenError::Kind::other, "cannot lock " + path + ": " + errno_text(error));
   }
   struct termios tio {};
-  if (tcgetattr(fd, &tio) != 0)
-    fail(SerialOpenError::Kind::other, path + " is not a serial port: " + errno_text(errno));
+  if (tcgetattr(fd, &tio) != 0) {
+    const int error = errno;
+    if (error == ENOTTY)
+      fail(SerialOpenError::Kind::not_a_port,
+           not_a_port(path, "a character device that is not a tty"));
+    fail(SerialOpenError::Kind::other,
+         "cannot read the tty settings of " + path + ": " + errno_text(error));
+  }
   // Raw 8N1, no flow control, every flag spelled out rather than inherited from whoever used the
   // port last.
   tio.c_iflag &= ~static_cast<tcflag_t>(IGNBRK | BRKINT | PARMRK | ISTRIP | INLCR | IGNCR | ICRNL |

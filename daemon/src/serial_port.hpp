@@ -13,7 +13,10 @@ class SerialOpenError : public std::runtime_error {
   enum class Kind {
     absent,  // the path does not exist (yet): unplugged, keep waiting
     busy,    // another process holds the lock
-    other,   // permissions, not a tty, bad speed, ...
+    // It is there and can never be a serial port: a regular file, a directory, a FIFO, a socket,
+    // a block device, or a character device that is no tty (/dev/null).
+    not_a_port,
+    other,  // permissions, a tty that fails its setup, bad speed, ...
   };
   SerialOpenError(Kind kind, const std::string& message)
       : std::runtime_error(message), kind_(kind) {}
@@ -24,7 +27,8 @@ class SerialOpenError : public std::runtime_error {
 };
 
 // Opens `path` at `baud` (one of the rates Options accepts), 8N1, no flow control, raw, and
-// flushes both queues. Returns the non-blocking descriptor; throws SerialOpenError.
+// flushes both queues. Returns the non-blocking descriptor; throws SerialOpenError. What the
+// path is, after symlinks, is looked at before it is opened: a FIFO or a file is never opened.
 int open_serial_port(const std::string& path, int baud);
 
 // Clears TIOCEXCL and closes. The exclusive flag belongs to the tty, not to our descriptor: left

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/socket.h>
+#include <sys/stat.h>
 #include <sys/un.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -390,6 +391,85 @@ TEST(Daemon, DeviceAbsentAtStartIsWaitedFor) {
             std::string::npos);
   tty.plug();
   EXPECT_TRUE(wait_until([&] { return connected(daemon); }, 3s));
+}
+
+// Waiting for such a path at start would wait forever: no bridge is plugged in behind a file.
+TEST(Daemon, ADevicePathThatCanNeverBeASerialPortIsRefusedAtStartSayingWhatItIs) {
+  TempDir temp("magcald-kind");
+  const fs::path dir = fs::canonical(temp.path());  // as the message names it, after symlinks
+  const fs::path capture = dir / "capture.csv";
+  std::ofstream(capture) << "x,y,z\n1,2,3\n";
+  const fs::path link = dir / "bridge";  // the udev-style link, to a capture file
+  fs::create_symlink(capture, link);
+  const fs::path fifo = dir / "fifo";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  const struct {
+    std::string device;
+    std::string said;
+  } cases[] = {
+      {capture.string(), capture.string() + " is a regular file, not a serial port"},
+      {link.string(),
+       link.string() + " (-> " + capture.string() + ") is a regular file, not a serial port"},
+      {dir.string(), dir.string() + " is a directory, not a serial port"},
+      {fifo.string(), fifo.string() + " is a FIFO, not a serial port"},
+      {"/dev/null", "/dev/null is a character device that is not a tty, not a serial port"},
+  };
+  for (const auto& each : cases) {
+    SCOPED_TRACE(each.device);
+    DaemonConfig config;
+    config.args = {"--device", each.device};
+    DaemonProcess daemon(config);
+    daemon.start();
+    const auto status = daemon.wait_exit(5s);
+    ASSERT_TRUE(status) << "still running: " << daemon.log_text();
+    EXPECT_EQ(exit_code(*status), 2) << daemon.log_text();
+    const std::string log = daemon.log_text();
+    EXPECT_NE(log.find("--device " + each.said + "; --device takes a serial port"),
+              std::string::npos)
+        << log;
+    EXPECT_NE(log.find("or sim[:key=value,...]; a capture file goes to `magcal fit` or `magcal "
+                       "decode`"),
+              std::string::npos)
+        << log;
+    EXPECT_EQ(log.find("waiting for the device"), std::string::npos) << log;
+  }
+}
+
+// After start the same path is a replug gone wrong (a udev rename, a file copied over the
+// link): magcald says what is there and waits for a tty, as for an unplug.
+TEST(Daemon, AFileWhereTheDeviceWasIsSaidInStatusAndTheTtyPluggedBackResumes) {
+  LinkedTty tty("magcald-kind-link");
+  auto daemon = daemon_on(tty.path().string(), {"--reconnect-max", "0.2"});
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201) << started.body;
+  Bridge bridge(3);
+  bridge.send(tty.pty(), 10);
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 10; }, 5s));
+
+  tty.unplug();
+  std::ofstream(tty.path()) << "x,y,z\n";
+  const std::string said = tty.path().string() + " is a regular file, not a serial port";
+  json status;
+  EXPECT_TRUE(wait_until(
+      [&] {
+        status = daemon->status();
+        return status.is_object() && status["device"]["error"] == said;
+      },
+      5s))
+      << status.dump();
+  EXPECT_FALSE(status["device"]["connected"]);
+  EXPECT_TRUE(daemon->running());
+  EXPECT_NE(daemon->log_text().find(said), std::string::npos) << daemon->log_text();
+
+  fs::remove(tty.path());
+  tty.plug();
+  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 5s)) << daemon->log_text();
+  bridge.send(tty.pty(), 10);
+  EXPECT_TRUE(wait_until([&] { return session_samples(*daemon) == 20; }, 5s));
+  status = daemon->status();
+  EXPECT_EQ(status["session"]["id"], started.json()["id"]);
+  EXPECT_EQ(status["session"]["state"], "collecting");
+  EXPECT_TRUE(status["device"]["error"].is_null()) << status.dump();
 }
 
 TEST(Daemon, SecondDaemonOnTheSameDeviceGetsAClearErrorAndWaits) {

@@ -586,7 +586,7 @@ TEST(DeviceReader, ACommandQueuedWhenTheReaderStopsEndsAtOnceAndNoneCanBeQueuedA
   config.format = magcal::protocol::Format::binary;
   boost::asio::io_context io;
   DeviceReader device(io, config, store);
-  device.start();
+  ASSERT_EQ(device.start(), std::nullopt);
   ASSERT_TRUE(device.status().connected) << device.status().error.value_or("");
   ASSERT_EQ(commands_written(pty).size(), 1u);  // the identify of the connect
   // An hour: only the stop can end it within the test.
@@ -627,7 +627,7 @@ TEST(DeviceReader, ASilenceOfTheBridgeIsOneMoreSilenceOfItsUnitEpochDuringItAndA
   config.format = magcal::protocol::Format::binary;
   boost::asio::io_context io;
   DeviceReader device(io, config, store);
-  device.start();
+  ASSERT_EQ(device.start(), std::nullopt);
   ASSERT_TRUE(device.status().connected) << device.status().error.value_or("");
   const auto run_until = [&](auto condition) {
     return magcal::testing::wait_until(
@@ -673,7 +673,7 @@ TEST(DeviceReader, ACommandAskedWhileUnpluggedEndsAtOnceAndIsNotWrittenToTheNext
   config.format = magcal::protocol::Format::binary;
   boost::asio::io_context io;
   DeviceReader device(io, config, store);
-  device.start();
+  ASSERT_EQ(device.start(), std::nullopt);
   ASSERT_TRUE(device.status().connected) << device.status().error.value_or("");
   const auto run_until = [&](auto condition) {
     return magcal::testing::wait_until(
@@ -712,7 +712,7 @@ class RoutesOnSim {
     config.path = config.display_path = sim_.slave_path();
     config.format = magcal::protocol::Format::binary;
     device_.emplace(io_, config, store_);
-    device_->start();
+    EXPECT_EQ(device_->start(), std::nullopt);
     sim_.start();
     io_thread_ = std::thread([this] { io_.run(); });
     routes_.emplace(*device_, store_, dir_.path(), [this] { return now_.load(); });
