@@ -128,7 +128,10 @@ async function startDaemon(name, extraArgs = [], again = null, simExtra = '', de
   const port = again ? again.port : await freePort();
   // The simulator's default field is Earth-like (48 µT) at the chip's default gain, so a good
   // capture can pass every check.
-  const args = ['--device', device || `sim:rate=${SIM_RATE_HZ}${simExtra}`, '--listen', `127.0.0.1:${port}`,
+  // simExtra (",key=value..."): a rate in it replaces the default, since magcald refuses a sim
+  // key given twice.
+  const sim = /,rate=/.test(simExtra) ? `sim:${simExtra.slice(1)}` : `sim:rate=${SIM_RATE_HZ}${simExtra}`;
+  const args = ['--device', device || sim, '--listen', `127.0.0.1:${port}`,
                 '--state-dir', stateDir, ...extraArgs.map((a) => a.replace('{state}', stateDir))];
   const log = fs.openSync(path.join(outDir, `magcald-${name}${again ? '-again' : ''}.log`), 'w');
   const child = spawn(magcald, args, { stdio: ['ignore', log, log] });
