@@ -428,10 +428,11 @@ async function collectAndStop(page, base, headers, minSamples, tag, whileCollect
   const status = await apiJson(base, '/status', headers);
   check(status.session.state === 'stopped' && status.session.stop_reason === 'requested',
         `${tag}: Stop from the page stopped the session (stop_reason requested)`);
-  // The map says which coverage it shows (the live fit's once there is one, else the
-  // session's estimate); it must be exactly that one of the daemon's.
-  const source = await data(page, '#coverage', 'source');
-  const coverage = source === 'live' ? status.live_fit.coverage : status.session.coverage;
+  // The map shows the session's coverage and says whose it is (the live fit's once there is
+  // one, else the estimate), as the daemon does.
+  const coverage = status.session.coverage;
+  const source = coverage.source;
+  await waitFor('the map to name the coverage', async () => (await data(page, '#coverage', 'source')) === source);
   await waitFor('the page to show the final coverage',
                 async () => Number(await data(page, '#coverage', 'hit')) === coverage.regions_hit);
   let lit = '';
@@ -518,7 +519,7 @@ async function checkLiveFit(page, base) {
   const status = await apiJson(base, '/status');
   check(ready.startsWith('Ready to stop') && passes.every((p) => p === 'true') && status.live_fit.ready_to_stop,
         `live: "ready to stop" once coverage and quality pass ("${ready}")`);
-  await waitFor('the live coverage on the map', async () => (await data(page, '#coverage', 'source')) === 'live');
+  await waitFor('the live coverage on the map', async () => (await data(page, '#coverage', 'source')) === 'live_fit');
   check(true, 'live: the map shows the live fit\'s coverage (the result\'s definition)');
   await checkAxe(page, 'collecting, live fit ready to stop');
 }
@@ -854,7 +855,7 @@ async function partGuidance(context) {
   await page.click('#start');
   // A live fit on 400 samples or more: the first ones (from 50) can misplace the center enough to
   // put the current direction outside the cap.
-  await waitFor('the live fit of the cap', async () => (await data(page, '#coverage', 'source')) === 'live' &&
+  await waitFor('the live fit of the cap', async () => (await data(page, '#coverage', 'source')) === 'live_fit' &&
                                                       Number(await page.locator('#live-samples').textContent({ timeout: 1000 })
                                                                         .catch(() => '0')) >= 400, 30000);
   await historyRowFollows(page, base);

@@ -50,15 +50,15 @@ function axisName(d) {
 // panel's words: {what: "verdict poor (low coverage), acceptance FAIL", next: "Start a new ..."}.
 // The advice follows the issues (issue_advice.js): a prior that no longer fits asks for a fit
 // without it, not for new samples (the other issues were judged with the prior's K, so they say
-// nothing of these samples' own fit).
-export function afterFit(result) {
+// nothing of these samples' own fit). coverage: the session's, whose missed regions are counted
+// (the result's own when not given).
+export function afterFit(result, coverage = result && result.coverage) {
   const quality = (result && result.quality) || {};
   const verdict = quality.verdict || 'unknown';
   const codes = (quality.issues || []).map((issue) => String(issue.code));
   const issues = codes.map((code) => code.toLowerCase().replaceAll('_', ' '));
   const acceptance = acceptanceState(result && result.acceptance);
-  const coverage = (result && result.coverage) || {};
-  const missing = (coverage.regions_total || 0) - (coverage.regions_hit || 0);
+  const missing = coverage ? (coverage.regions_total || 0) - (coverage.regions_hit || 0) : 0;
   const what = `verdict ${verdict}${issues.length ? ` (${issues.join(', ')})` : ''}` +
                `${acceptance ? `, acceptance ${acceptance === 'fail' ? 'FAIL' : 'pass'}` : ''}`;
   if (codes.includes('PRIOR_MISMATCH')) {
@@ -106,7 +106,7 @@ export function renderGuide({ coverage, current, state, device, fitted }) {
     guide.dataset.axis = '';
     guide.dataset.want = '';
     if (fitted) {
-      const { what, next } = afterFit(fitted.result);
+      const { what, next } = afterFit(fitted.result, coverage);
       setText('guide-text', `Session fitted: ${what}. ${next}${replug}`);
     } else {
       const seen = want.done ? 'every region of the sphere seen' : `${want.missing} regions of the sphere not seen`;

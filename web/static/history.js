@@ -49,8 +49,12 @@ function follow(session) {
 }
 
 const samplesText = (s) => String(Number(s.samples));
-const coverageText = (s) =>
-  (s.coverage && typeof s.coverage.fraction === 'number' ? `${(100 * s.coverage.fraction).toFixed(0)} %` : '—');
+// The session's coverage as the daemon has it (one fit's), and said when it is only the estimate.
+const coverageText = (s) => {
+  if (!s.coverage || typeof s.coverage.fraction !== 'number') return '—';
+  const estimate = s.coverage.source === 'estimate' ? ' (estimate)' : '';
+  return `${(100 * s.coverage.fraction).toFixed(0)} %${estimate}`;
+};
 
 async function load() {
   try {

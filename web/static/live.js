@@ -9,6 +9,7 @@ import { afterFit } from './guide.js';
 import { stopReasonWords } from './stop_reasons.js';
 
 let live = null;  // the status's live_fit when it belongs to the session shown
+let coverage = null;  // the session's (/status session.coverage)
 
 // The live fit of `session` (its id), or null.
 export const liveFit = () => live;
@@ -39,8 +40,9 @@ function checkName(code) {
   return typeof name === 'function' ? name(live.units) : name;
 }
 
-// situation: {gone, fitted}: why the device is gone (deviceCondition's words) or null, and the
-// stopped session's own result or null; both change what the panel says to do.
+// situation: {gone, fitted, coverage}: why the device is gone (deviceCondition's words) or null,
+// the stopped session's own result or null, both of which change what the panel says to do, and
+// the session's coverage (/status session.coverage), whose missed regions it counts.
 export function onStatus(status, situation = {}) {
   earthUt = status.earth_field_ut || null;
   const session = status.session;
@@ -50,11 +52,12 @@ export function onStatus(status, situation = {}) {
   const collecting = status.state === 'collecting';
   const gone = situation.gone || null;
   const fitted = situation.fitted || null;
+  coverage = situation.coverage || null;
   // After a stop the live fit is the session's last one: nothing is "ready to stop" any more.
   const stopped = Boolean(live) && !collecting;
   card.dataset.state = !live ? 'none' : stopped ? 'stopped' : live.ready_to_stop ? 'ready' : 'not-ready';
   card.dataset.device = gone ? 'gone' : '';
-  const key = `${live ? `${live.session_id} ${live.samples}` : 'none'} ${collecting} ${gone} ${fitted ? fitted.seq : ''}`;
+  const key = `${live ? `${live.session_id} ${live.samples}` : 'none'} ${collecting} ${gone} ${fitted ? fitted.seq : ''} ${coverage ? coverage.regions_hit : ''}`;
   if (card.dataset.key === key) return;
   card.dataset.key = key;
   setText('live-title', stopped ? 'Last live fit of the stopped session' : 'Live fit');
@@ -66,7 +69,7 @@ export function onStatus(status, situation = {}) {
 function afterStop(stopReason, fitted) {
   const why = stopReason ? `: ${stopReasonWords(stopReason)}` : '';
   if (fitted) {
-    const { what, next } = afterFit(fitted.result);
+    const { what, next } = afterFit(fitted.result, coverage || undefined);
     return `Session stopped${why}, then fitted: ${what}. This was its last live fit. ${next}`;
   }
   return `Session stopped${why}. This was its last live fit: Fit to calibrate it, or Start a new session.`;

@@ -67,10 +67,16 @@ function render(status) {
   // The session's own result as bound at the last status (a result that just came is bound by
   // result.onStatus below and read at the next render).
   const fitted = status.state === 'stopped' ? result.finalResult() : null;
-  live.onStatus(status, { gone: sensor.gone, fitted });
+  // One coverage on screen, the session's (/status session.coverage): one fit's, the figure
+  // auto-stop, the history and coverage_min read; coverage.source says whose (live_fit, result,
+  // or estimate: raw directions, no fit yet). The page's own copy of a live fit or result may
+  // be another fit's, so neither is read for it.
+  const coverage = status.session ? status.session.coverage || null : null;
+  const source = coverage && coverage.source ? coverage.source : 'estimate';
+  live.onStatus(status, { gone: sensor.gone, fitted, coverage });
   result.onStatus(status);
-  const [coverage, source, calibration] = coverageToShow(status);
   renderCoverage(coverage, source, status.session);
+  const calibration = calibrationOf(source, status.session);
   // The newest sample is where the sensor points now only while samples come: with the device
   // gone, or with no session collecting (no sample is fetched then, /status has none), it is not.
   const current = sensor.gone || status.state !== 'collecting' ? null : currentDirection(status, calibration);
@@ -85,18 +91,15 @@ function render(status) {
   verify.onStatus(status);
 }
 
-// One coverage definition on screen: the fit's (directions of the calibrated samples K (m - b),
-// inliers only, fit::coverage_of), from this session's final result or else its live fit. Only
-// before the first live fit does the map show the session's own estimate (raw directions around
-// a sphere fit's center), and it says so.
-function coverageToShow(status) {
-  const session = status.session;
+// The calibration whose directions the session's coverage counts (for the marker), or null.
+function calibrationOf(source, session) {
+  if (source === 'live_fit') {
+    const fit = live.liveFit();
+    return fit && fit.calibration ? fit.calibration : null;
+  }
   const shown = result.shownResult();
-  const card = $('result-card');
-  if (shown && card.dataset.binding === 'current') return [shown.result.coverage, 'result', shown.result.calibration];
-  const fit = live.liveFit();
-  if (fit && fit.coverage) return [fit.coverage, 'live', fit.calibration];
-  return [session ? session.coverage : null, 'estimate', null];
+  if (source === 'result' && shown && session && shown.sessionId === session.id) return shown.result.calibration;
+  return null;
 }
 
 // Direction of the newest sample in the coverage's terms: K (m - b) normalised with the fit's

@@ -45,7 +45,7 @@ function drawMarker() {
 
 const SOURCES = {
   result: 'from the fit: directions of the calibrated samples',
-  live: 'from the live fit: directions of the calibrated samples',
+  live_fit: 'from the live fit: directions of the calibrated samples',
   estimate: 'estimate from the raw directions (until the first live fit)',
 };
 
@@ -64,8 +64,8 @@ function sourceText(source, session) {
          'Fit it for the fit\'s coverage';
 }
 
-// coverage {fraction, regions_total, regions_hit, hit}; source: result, live or estimate;
-// session: whose coverage it is (/status session), for the estimate's words.
+// coverage {fraction, regions_total, regions_hit, hit}; source: its coverage.source (result,
+// live_fit or estimate); session: whose coverage it is (/status session), for the estimate's words.
 export function renderCoverage(coverage, source = 'estimate', session = null) {
   const hit = coverage && typeof coverage.hit === 'string' ? coverage.hit : '';
   const total = coverage ? coverage.regions_total || BANDS * SECTORS : BANDS * SECTORS;
@@ -79,6 +79,8 @@ export function renderCoverage(coverage, source = 'estimate', session = null) {
   const label = `coverage map: ${count} of ${total} regions seen`;
   if (canvas.getAttribute('aria-label') !== label) canvas.setAttribute('aria-label', label);
   setText('coverage-pct', `${(fraction * 100).toFixed(0)} %`);
+  // Said beside the figure too: no check reads an estimate (web/API.md "Session object").
+  $('coverage-estimate').hidden = !coverage || source !== 'estimate';
   // A transform, not a width: it animates without a layout per frame.
   const bar = $('coverage-bar');
   const scale = `scaleX(${fraction.toFixed(3)})`;
