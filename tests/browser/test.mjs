@@ -37,6 +37,9 @@
 // Part 11 (streams): a fifth page over the stream limit says too many pages are open, reads
 // /status meanwhile with its buttons usable, and goes live once a stream closes; behind a relay
 // that holds traffic the pill says "trying now" while an attempt hangs.
+// Part 12 (auto-stop at 60 %): the card, the map, the guidance and the history show the session's
+// one coverage, the figure it stopped on, as /status does; then the result's; an estimate is said
+// to be one.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
@@ -1440,6 +1443,104 @@ async function partRestart(context) {
   await page.close();
 }
 
+// ------------------------------------------------------------------ part 12: one coverage
+
+// The page shows one coverage figure, the session's (/status session.coverage): a session
+// auto-stopped at a coverage target shows on the card, the map, the guidance and the history
+// the figure it stopped on, at or above the target, as /status and /sessions say it; once
+// fitted, the result's, everywhere alike. A session cut before its first live fit shows its
+// estimate, said to be one on the card and in the history.
+const AUTO_STOP_PERCENT = 60;
+async function partCoverage(context) {
+  const { base } = await startDaemon('coverage');
+  const page = await context.newPage();
+  const problems = watchPage(page, 'coverage');
+  await page.goto(`${base}/`);
+  await waitFor('the live stream', async () => (await data(page, 'body', 'connection')) === 'live');
+  await page.click('#start-form details.options summary');
+  await page.fill('#auto-stop', String(AUTO_STOP_PERCENT));
+  await page.click('#start');
+  await waitFor('the session to auto-stop', async () => (await text(page, '#state')) === 'stopped', 60000, 250);
+  const session = (await apiJson(base, '/status')).session;
+  const listed = (await apiJson(base, '/sessions')).sessions.find((s) => s.id === session.id);
+  check(session.stop_reason === 'coverage' && session.auto_stop_coverage === AUTO_STOP_PERCENT / 100 &&
+            session.coverage.source === 'live_fit' && session.coverage.fraction >= AUTO_STOP_PERCENT / 100,
+        `coverage: the session auto-stopped on its live fit's ${session.coverage.fraction} ` +
+            `(target ${AUTO_STOP_PERCENT / 100})`, JSON.stringify(session.coverage));
+  check(listed && listed.coverage.hit === session.coverage.hit,
+        'coverage: /sessions holds the coverage /status says', JSON.stringify(listed && listed.coverage));
+
+  // What the page shows of one coverage: the card's figure, the map's regions and source, whether
+  // it says "estimate", the guidance and the session's history row.
+  const shown = (id) => page.evaluate((rowId) => {
+    const tr = document.querySelector(`#history tr[data-session="${rowId}"]`);
+    const map = document.getElementById('coverage');
+    return { card: document.getElementById('coverage-pct').textContent, hit: Number(map.dataset.hit),
+             source: map.dataset.source, estimate: !document.getElementById('coverage-estimate').hidden,
+             guide: document.getElementById('guide-text').textContent,
+             history: tr ? tr.cells[3].textContent : '' };
+  }, id);
+  const expect = (coverage, estimate) => ({
+    card: `${(100 * coverage.fraction).toFixed(0)} %`, hit: coverage.regions_hit, source: coverage.source,
+    estimate, history: `${(100 * coverage.fraction).toFixed(0)} %${estimate ? ' (estimate)' : ''}`,
+  });
+  const sameAs = (got, want) => Object.keys(want).every((k) => got[k] === want[k]);
+  let want = expect(session.coverage, false);
+  let got = {};
+  try {
+    await waitFor('the page to show the session\'s coverage', async () => sameAs(got = await shown(session.id), want), 10000);
+  } catch (_) {
+    // reported by the check below, with both
+  }
+  const missed = session.coverage.regions_total - session.coverage.regions_hit;
+  check(sameAs(got, want) && Number.parseInt(got.card, 10) >= AUTO_STOP_PERCENT &&
+            got.guide.includes(`(${missed} regions of the sphere not seen)`),
+        `coverage: the card, map, guidance and history show the ${got.card} it auto-stopped on`,
+        `page ${JSON.stringify(got)}\nwanted ${JSON.stringify(want)}`);
+  await checkAxe(page, 'auto-stopped at a coverage target');
+
+  // Fitted, the session's coverage is the result's; the page follows it everywhere.
+  const seq = (await apiJson(base, '/status')).latest_result;
+  await page.click('#fit');
+  await waitFor('the fit', async () => {
+    const status = await apiJson(base, '/status');
+    return status.latest_result && (!seq || status.latest_result.result_seq !== seq.result_seq);
+  }, 20000);
+  const fitted = (await apiJson(base, '/status')).session;
+  const result = await apiJson(base, `/sessions/${session.id}/result`);
+  check(fitted.coverage.source === 'result' && fitted.coverage.hit === result.coverage.hit,
+        `coverage: once fitted the session's coverage is the result's (${fitted.coverage.fraction})`);
+  want = expect(fitted.coverage, false);
+  try {
+    await waitFor('the page to show the result\'s coverage', async () => sameAs(got = await shown(session.id), want), 10000);
+  } catch (_) {
+    // reported by the check below, with both
+  }
+  check(sameAs(got, want), `coverage: the card, map and history show the result's ${got.card}`,
+        `page ${JSON.stringify(got)}\nwanted ${JSON.stringify(want)}`);
+
+  // Cut before its first live fit (50 samples): the estimate, and said so.
+  const early = await apiPost(base, '/start', {}, { label: 'browser coverage early', max_samples: 30 });
+  await waitFor('the early session to stop', async () => (await apiJson(base, '/status')).session.state === 'stopped', 20000);
+  const estimate = (await apiJson(base, '/status')).session;
+  check(estimate.id === early.id && estimate.coverage.source === 'estimate',
+        `coverage: a session of 30 samples has only the estimate (${estimate.coverage.fraction})`);
+  want = expect(estimate.coverage, true);
+  try {
+    await waitFor('the page to show the estimate', async () => sameAs(got = await shown(early.id), want), 10000);
+  } catch (_) {
+    // reported by the check below, with both
+  }
+  const earlier = await page.locator(`#history tr[data-session="${session.id}"] td:nth-child(4)`).textContent();
+  check(sameAs(got, want) && earlier === expect(fitted.coverage, false).history,
+        `coverage: the estimate is said to be one on the card and in the history ("${got.history}"); ` +
+            `the fitted session's row keeps ${earlier}`,
+        `page ${JSON.stringify(got)}\nwanted ${JSON.stringify(want)}`);
+  await checkAxe(page, 'a session shown by its estimate');
+  check(problems.length === 0, 'coverage: no page errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+}
+
 // ------------------------------------------------------------------ part 9: stop reasons
 
 // Stop reasons in words: an HMC5883L bridge's pty swapped for a QMC5883L one behind the path
@@ -1792,7 +1893,7 @@ async function partToken(context) {
 // Every part in the order run; `--parts restart,guidance` runs those only (ctest runs all).
 const PARTS = { open: partOpen, restart: partRestart, guidance: partGuidance, gone: partDeviceGone,
                 units: partUnits, history: partHistory, device: partDevice, reasons: partReasons,
-                prior: partPrior, streams: partStreams, token: partToken };
+                prior: partPrior, streams: partStreams, coverage: partCoverage, token: partToken };
 const partsIndex = process.argv.indexOf('--parts');
 const chosen = partsIndex < 0 ? Object.keys(PARTS) : process.argv[partsIndex + 1].split(',');
 
