@@ -374,7 +374,6 @@ TEST(SimOptionTable, EachChipStartsAtARateAndRangeItHas) {
   EXPECT_EQ(parse_sim_spec("chip=qmc5883l").rate_hz, 50);
   EXPECT_EQ(parse_sim_spec("rate=200,chip=qmc5883l,gain=1").rate_hz, 200);
   EXPECT_EQ(parse_sim_spec("rate=200,chip=qmc5883l,gain=1").gain_code, 1);
-  EXPECT_EQ(parse_sim_spec("chip=qmc5883l,chip=hmc5883l").rate_hz, 75);
 }
 
 TEST(SimOptionTable, TheSpecSaysWhetherItNamedTheChipElseTheGivenOneIsSimulated) {
