@@ -709,6 +709,16 @@ async function partOpen(context) {
   await sleep(500);
   await page.screenshot({ path: path.join(outDir, 'browser-page-phone.png'), fullPage: true });
   await checkAxe(page, 'result shown, phone 390×844');
+  // This part's simulator is paced at a rate the chip lacks (SIM_RATE_HZ), the longest rate
+  // option the device card shows: no phone width may scroll sideways for it.
+  check(await page.locator('#device-rate').evaluate((select) => select.options[0].text) ===
+          `${SIM_RATE_HZ} Hz (simulated)`, 'the rate control names the simulated rate shortly');
+  for (const width of [390, 360, 320]) {
+    await page.setViewportSize({ width, height: 844 });
+    await waitFor(`the page laid out at ${width} px`, async () => page.evaluate((w) => window.innerWidth === w, width), 5000);
+    const wide = await page.evaluate(() => document.documentElement.scrollWidth);
+    check(wide <= width, `at ${width} px nothing widens the page (${wide} px wide)`);
+  }
   await page.setViewportSize({ width: 1366, height: 768 });
 
   // An error from the API is shown: Stop while nothing is collecting answers 409.

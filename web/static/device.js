@@ -159,7 +159,9 @@ function render() {
   // the control never claims one the bridge is not at; choosing it changes nothing.
   const rates = supported.rates_hz.map((hz) => [String(hz), `${hz} Hz`]);
   if (!supported.rates_hz.includes(device.rate_hz)) {
-    rates.unshift([String(device.rate_hz), device.simulated_rate ? rateText : `${device.rate_hz} Hz (now)`]);
+    // Short in the control: the facts above say why in full, and the long text widened the
+    // page past a phone's width.
+    rates.unshift([String(device.rate_hz), `${device.rate_hz} Hz (${device.simulated_rate ? 'simulated' : 'now'})`]);
   }
   fillSelect($('device-rate'), rates, String(device.rate_hz));
   const ranges = supported.ranges.map((r) =>
