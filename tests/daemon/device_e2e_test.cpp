@@ -21,6 +21,7 @@
 #include "magcal/protocol/command.hpp"
 #include "magcal/protocol/frame.h"
 #include "process_run.hpp"
+#include "pty_commands.hpp"
 #include "sim_bridge.hpp"
 #include "text_files.hpp"
 
@@ -123,16 +124,10 @@ bool serve_until_known(PtyPair& pty, const DaemonProcess& daemon, PlayedBridge& 
 // Reads what magcald writes to the device until a command frame came: the port is open (its
 // open flushes the line) and the identify sent on connect is in `commands`.
 bool wait_for_command(PtyPair& pty, std::vector<magcal::protocol::CommandFrame>& commands) {
-  magcal::protocol::CommandParser parser;
+  magcal::testing::PtyCommands written(pty);
   return wait_until(
       [&] {
-        struct pollfd ready {};
-        ready.fd = pty.master_fd();
-        ready.events = POLLIN;
-        if (::poll(&ready, 1, 10) != 1) return false;
-        std::uint8_t buffer[256];
-        const ssize_t n = ::read(pty.master_fd(), buffer, sizeof buffer);
-        if (n > 0) parser.feed(buffer, static_cast<std::size_t>(n), commands);
+        for (auto& frame : written.new_frames()) commands.push_back(std::move(frame));
         return !commands.empty();
       },
       20s);
@@ -1444,35 +1439,23 @@ TEST(DeviceApi, NoIdentifyIsWrittenToADeviceOnceItIsKnownToSendText) {
   ASSERT_TRUE(wait_for_command(pty, commands));
   ASSERT_EQ(commands[0].command, MAGCAL_CMD_IDENTIFY);
   for (int i = 1; i <= 5; ++i) pty.write(std::to_string(i) + ",2,3\n");
-  magcal::protocol::CommandParser parser;
-  std::vector<magcal::protocol::CommandFrame> later;
-  const auto read_commands = [&] {
-    struct pollfd ready {};
-    ready.fd = pty.master_fd();
-    ready.events = POLLIN;
-    while (::poll(&ready, 1, 0) == 1 && (ready.revents & POLLIN) != 0) {
-      std::uint8_t buffer[256];
-      const ssize_t n = ::read(pty.master_fd(), buffer, sizeof buffer);
-      if (n <= 0) return;
-      parser.feed(buffer, static_cast<std::size_t>(n), later);
-    }
-  };
+  magcal::testing::PtyCommands written(pty);
   ASSERT_TRUE(wait_until(
       [&] {
-        read_commands();  // written before the text was known: not asserted on
+        written.new_frames();  // written before the text was known: not asserted on
         return daemon->status()["device"]["format"] == "ascii";
       },
       20s));
-  later.clear();
+  std::size_t later = 0;
   ASSERT_TRUE(wait_until(
       [&] {
-        read_commands();
+        later += written.new_frames().size();
         const json age = daemon->status()["device"]["last_frame_age_s"];
         return age.is_number() && age.get<double>() > 5.5;
       },
       30s));
-  read_commands();
-  EXPECT_TRUE(later.empty()) << later.size() << " commands written after text was detected";
+  later += written.new_frames().size();
+  EXPECT_EQ(later, 0u) << later << " commands written after text was detected";
   EXPECT_EQ(daemon->get("/device").status, 501);
 }
 

@@ -12,6 +12,7 @@
 #include "linked_tty.hpp"
 #include "markdown.hpp"
 #include "old_session_files.hpp"
+#include "pty_commands.hpp"
 #include "temp_dir.hpp"
 #include "text_files.hpp"
 
@@ -552,21 +553,6 @@ TEST(LiveFit, DestroyedDuringAnHourLongWaitItEndsWithoutWaitingItOut) {
 namespace {
 
 // The command frames the reader wrote to `pty`'s slave so far, read until none waits.
-std::vector<magcal::protocol::CommandFrame> commands_written(magcal::testing::PtyPair& pty) {
-  std::vector<magcal::protocol::CommandFrame> frames;
-  magcal::protocol::CommandParser parser;
-  struct pollfd ready {};
-  ready.fd = pty.master_fd();
-  ready.events = POLLIN;
-  while (::poll(&ready, 1, 0) == 1 && (ready.revents & POLLIN) != 0) {
-    std::uint8_t buffer[256];
-    const ssize_t n = ::read(pty.master_fd(), buffer, sizeof buffer);
-    if (n <= 0) break;
-    parser.feed(buffer, static_cast<std::size_t>(n), frames);
-  }
-  return frames;
-}
-
 bool ready_now(const std::future<CommandResult>& future) {
   return future.wait_for(std::chrono::seconds(0)) == std::future_status::ready;
 }
@@ -588,7 +574,8 @@ TEST(DeviceReader, ACommandQueuedWhenTheReaderStopsEndsAtOnceAndNoneCanBeQueuedA
   DeviceReader device(io, config, store);
   ASSERT_EQ(device.start(), std::nullopt);
   ASSERT_TRUE(device.status().connected) << device.status().error.value_or("");
-  ASSERT_EQ(commands_written(pty).size(), 1u);  // the identify of the connect
+  magcal::testing::PtyCommands written(pty);
+  ASSERT_EQ(written.new_frames().size(), 1u);  // the identify of the connect
   // An hour: only the stop can end it within the test.
   auto queued = device.send_command(magcal::protocol::Command::identify, {}, std::chrono::hours(1));
   device.stop();
@@ -598,7 +585,7 @@ TEST(DeviceReader, ACommandQueuedWhenTheReaderStopsEndsAtOnceAndNoneCanBeQueuedA
   ASSERT_TRUE(ready_now(late)) << "a command asked after the stop waits for its timeout";
   EXPECT_EQ(late.get().outcome, CommandResult::Outcome::stopping);
   io.poll();  // the posted command runs now: it is ended already and is not sent
-  EXPECT_TRUE(commands_written(pty).empty());
+  EXPECT_TRUE(written.new_frames().empty());
 }
 
 namespace {
@@ -693,7 +680,7 @@ TEST(DeviceReader, ACommandAskedWhileUnpluggedEndsAtOnceAndIsNotWrittenToTheNext
 
   ASSERT_TRUE(run_until([&] { return device.status().connected; }));
   io.poll();
-  const auto written = commands_written(tty.pty());
+  const auto written = magcal::testing::PtyCommands(tty.pty()).new_frames();
   ASSERT_EQ(written.size(), 1u);
   EXPECT_EQ(written[0].command, MAGCAL_CMD_IDENTIFY);  // the connect's, not the self-test
   device.stop();
