@@ -196,8 +196,8 @@ TEST(OlderSessionSamples, AreServedAsTheirFileHoldsThemInBoundedMemory) {
 // POST /verify reads an older session with room reserved for session.json's count. A count
 // edited to 1e12 over a 600-row file is refused as any short file is, naming both counts, and
 // reserves no more than the file's bytes can hold: the daemon's peak of address space (VmPeak,
-// which counts an allocation never touched, as RSS does not) stays far below the 24 TB that
-// 1e12 samples would take.
+// which counts an allocation never touched, as RSS does not) grows far less than the 24 TB
+// that 1e12 samples would take.
 TEST(OlderSessionSamples, ASessionJsonClaimingTrillionsOfSamplesIsRefusedWithoutAllocatingThem) {
   TempDir state("magcal-older-samples-claim");
   const auto file = write_session(state.path(), "20261201-120000-1", 600);
@@ -211,6 +211,9 @@ TEST(OlderSessionSamples, ASessionJsonClaimingTrillionsOfSamplesIsRefusedWithout
   PtyPair pty;
   auto daemon = daemon_on(pty.slave_path(), {}, state.path());
   ASSERT_EQ(daemon->post("/fit").status, 200) << "the newest session's fit, to verify with";
+  // Its growth, not its value: under ASan the shadow memory alone maps ~20 TB at start.
+  const std::size_t peak_before_kb = status_kb(daemon->pid(), "VmPeak:");
+  ASSERT_GT(peak_before_kb, 0u);
   const auto verified =
       daemon->post("/verify", R"({"calibration": "latest", "session": "20261201-120000-1"})");
   EXPECT_EQ(verified.status, 409) << verified.body;
@@ -219,9 +222,8 @@ TEST(OlderSessionSamples, ASessionJsonClaimingTrillionsOfSamplesIsRefusedWithout
                                " holds 600 of the 1000000000000 samples the session recorded"),
             std::string::npos)
       << verified.body;
-  const std::size_t peak_kb = status_kb(daemon->pid(), "VmPeak:");
-  EXPECT_GT(peak_kb, 0u);
-  EXPECT_LT(peak_kb, std::size_t{16} << 20) << "VmPeak " << peak_kb << " kB";  // 16 GiB
+  const std::size_t grown_kb = status_kb(daemon->pid(), "VmPeak:") - peak_before_kb;
+  EXPECT_LT(grown_kb, std::size_t{16} << 20) << "VmPeak grew by " << grown_kb << " kB";  // 16 GiB
   EXPECT_EQ(daemon->get("/health").status, 200);
 }
 
