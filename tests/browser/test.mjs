@@ -1326,14 +1326,15 @@ async function partDevice(context) {
   await qmc.stop();
 
   // A simulator paced at a rate the chip has not (200 Hz on an HMC5883L): GET /device flags it
-  // simulated_rate, and the panel and the rate control say so instead of passing it off as the chip's.
+  // simulated_rate, and the panel and the rate control (shortly) say so instead of passing it off as
+  // the chip's.
   const paced = await startDaemon('paced');
   const p = await openDevicePage(context, paced.base, 'paced', '401|404|409|503');
   const pacedRate = await text(p.page, '#device-rate-hz');
   const pacedFirst = await p.page.locator('#device-rate option').first().textContent();
   const simulatedText = `${SIM_RATE_HZ} Hz (simulated; the chip has no such rate)`;
   check(p.device.simulated_rate === true && p.device.rate_hz === SIM_RATE_HZ && pacedRate === simulatedText &&
-            pacedFirst === simulatedText && !p.device.supported.rates_hz.includes(SIM_RATE_HZ),
+            pacedFirst === `${SIM_RATE_HZ} Hz (simulated)` && !p.device.supported.rates_hz.includes(SIM_RATE_HZ),
         `device, simulated rate: the panel says "${pacedRate}", the rate control "${pacedFirst}"`,
         JSON.stringify({ pacedRate, pacedFirst, device: p.device }));
   // A stop of magcald answers a device command 503 DEVICE_UNAVAILABLE, "magcald is stopping: ...";
