@@ -66,10 +66,10 @@ export function afterFit(result, coverage = result && result.coverage) {
     return { what, next: `Do not use it: the prior's K${prior} no longer fits these samples (the soft iron ` +
                          `changed); ${issueAdvice('PRIOR_MISMATCH')}.` };
   }
-  const todo = [...new Set(codes.map(issueAdvice).filter(Boolean))]
+  const steps = [...new Set(codes.map(issueAdvice).filter(Boolean))]
       .map((advice) => (advice === ISSUE_ADVICE.LOW_COVERAGE && missing > 0
         ? advice.replace('the regions', `the ${missing} regions`) : advice));
-  const again = `start a new session${todo.length ? ` and in it ${todo.join('; ')}` : ''}, then Fit again`;
+  const again = `start a new session${steps.length ? ` and in it ${steps.join('; ')}` : ''}, then Fit again`;
   let next;
   if (verdict === 'good' && acceptance !== 'fail') {
     next = 'Download the calibration from the result below (JSON, C, ArduPilot, PX4), or Start a new session to Verify it.';
