@@ -9,7 +9,7 @@ add_library(magcal_input STATIC
   src/sample_memory.cpp
   src/small_file.cpp src/regular_file.cpp src/token_file.cpp)
 target_include_directories(magcal_input PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-# zlib: gzip-compressed sample files (read_sample_path). magcal_protocol: a labelled line
+# zlib: gzip-compressed sample data, from a file or stdin. magcal_protocol: a labelled line
 # ("X: 12  Y: -5  Z: 300") is read by the ascii decoder's own line parser, as magcald reads it.
 find_package(ZLIB REQUIRED)
 target_link_libraries(magcal_input

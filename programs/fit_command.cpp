@@ -65,7 +65,10 @@ constexpr const char* kFitAbout =
     "z=300', 'Mag: 12, -5, 300'; values as written, in --units; not mixed with other data\n"
     "lines; a line of another tag, 'Acc: ..' among 'Mag: ..', is a bad line when on at most 1\n"
     "line in 100 (a serial glitch: --skip-bad skips it), else two sensors, an error), and gzip\n"
-    "files (FILE ending in .gz).\n"
+    "(told by its first bytes, in a file of any name or on stdin). Lines end in LF, CRLF or a\n"
+    "bare CR. A last line without a line end that is cut short (a capture stopped mid-line) is\n"
+    "left out, warned of and counted in samples.skipped_lines; any other bad line is an error\n"
+    "unless --skip-bad.\n"
     "Samples in counts (or with no --units) with an axis at the chip's overflow marker (HMC5883L\n"
     "-4096, QMC5883L -32768 or 32767; the chip of --chip or the \"# chip:\" line, else the\n"
     "HMC5883L, as magcal decode's --chip) are left out, counted in samples.overflow, as by\n"
@@ -151,7 +154,8 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
          }},
         chip_option_row<O, chip_of>("its overflow markers; the exports' driver"),
         {{"skip-bad", "", "",
-          "skip malformed lines (counted in samples.skipped_lines) instead of failing"},
+          "skip malformed lines (counted in samples.skipped_lines, as a torn last line is) "
+          "instead of failing"},
          [](O& o, V) { o.file.skip_bad = true; }},
         {{"format", "X", "json",
           "json, c (C initialisers), ardupilot (COMPASS_* .param file) or px4 (param set "

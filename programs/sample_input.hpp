@@ -26,7 +26,7 @@ struct SampleCommand {
 };
 
 struct SampleInputOptions {
-  std::string input;  // path (gzip when it ends in ".gz"), or "-" for stdin
+  std::string input;  // path (gzip or not, told by its first bytes), or "-" for stdin
   input::SampleFileOptions file;
   std::optional<protocol::Chip> chip;            // --chip
   report::Units units = report::Units::unknown;  // --units

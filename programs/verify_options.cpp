@@ -52,7 +52,8 @@ const std::vector<VerifyOption>& verify_options() {
           }},
          reads_file},
         {{{"skip-bad", "", "",
-           "skip malformed lines (counted in samples.skipped_lines) instead of failing"},
+           "skip malformed lines (counted in samples.skipped_lines, as a torn last line is) "
+           "instead of failing"},
           [](O& o, V) { o.file.skip_bad = true; }},
          reads_file},
         {chip_option_row<O, chip_of>("its overflow markers, left out as by `magcal fit`"),

@@ -11,6 +11,7 @@
 #include <string_view>
 
 #include "byte_order_marks.hpp"
+#include "gzip_stream.hpp"
 #include "magcal/input/sample_file.hpp"
 #include "plain_line.hpp"
 #include "sample_reader.hpp"
@@ -19,9 +20,9 @@
 namespace magcal::input::detail {
 
 // Feeds a reader line by line from a source read into one buffer of a line of kMaxLineBytes and
-// its newline: a line is handed on as a view into the buffer, an unfinished one moved to the
-// front before the next read. Nothing grows with the input. `read_some(into, room)` returns the
-// bytes it put there, 0 at the end, and throws SampleFileError on a read error.
+// its newline (LF, CRLF or a bare CR): a line is handed on as a view into the buffer, an unfinished
+// one moved to the front before the next read. Nothing grows with the input. `read_some(into,
+// room)` returns the bytes it put there, 0 at the end, and throws SampleFileError on a read error.
 class LineStream {
  public:
   explicit LineStream(SampleFileReader& reader)
@@ -32,33 +33,100 @@ class LineStream {
 
   template <typename ReadSome>
   void run(ReadSome&& read_some) {
-    std::size_t held = 0;  // bytes of an unfinished line at the front of the buffer
-    bool bom_checked = false;
-    while (true) {
+    bool ended = false;
+    const std::size_t first = read_first_bytes(read_some, ended);
+    if (!std::string_view(buffer_.get(), first).starts_with(kGzipMagic)) {
+      lines(read_some, first, ended);
+      return;
+    }
+    // gzip data, whatever the name (or none: stdin): its first bytes are in the buffer. A size
+    // to reserve for is the compressed one's, no measure of the samples.
+    reader_.expect_bytes(0);
+    GzipStream gzip(
+        [&read_some, ended](char* into, std::size_t room) {
+          return ended ? std::size_t{0} : read_some(into, room);
+        },
+        std::string_view(buffer_.get(), first));
+    const auto inflated = [&gzip](char* into, std::size_t room) {
+      return gzip.read_some(into, room);
+    };
+    bool inflated_ended = false;
+    const std::size_t inner = read_first_bytes(inflated, inflated_ended);
+    if (std::string_view(buffer_.get(), inner).starts_with(kGzipMagic)) {
+      throw SampleFileError(1,
+                            "line 1: the data is gzip-compressed twice (gzip data inside gzip "
+                            "data); decompress it once first (gunzip)");
+    }
+    lines(inflated, inner, inflated_ended);
+  }
+
+ private:
+  // Reads until the buffer holds the bytes that tell what the stream is (kFirstBytes), or the
+  // stream ends (`ended`). Returns the bytes held.
+  template <typename ReadSome>
+  std::size_t read_first_bytes(ReadSome& read_some, bool& ended) {
+    std::size_t held = 0;
+    while (held < kFirstBytes) {
       const std::size_t got = read_some(buffer_.get() + held, kBufferBytes - held);
+      if (got == 0) {
+        ended = true;
+        break;
+      }
+      held += got;
+    }
+    return held;
+  }
+
+  // The line loop over a stream of text whose first `held` bytes are in the buffer already.
+  template <typename ReadSome>
+  void lines(ReadSome& read_some, std::size_t held, bool ended) {
+    bool first_bytes = true;
+    while (true) {
+      std::size_t got = 0;
+      if (!first_bytes && !ended) got = read_some(buffer_.get() + held, kBufferBytes - held);
+      const bool at_end = ended || (!first_bytes && got == 0);
       std::memset(buffer_.get() + held + got, 0, kLineSlackBytes);
-      const bool at_end = got == 0;
       std::string_view data(buffer_.get(), held + got);
-      if (!bom_checked) {  // once a stream: its first bytes, never a line's
-        if (data.size() < kFirstBytes && !at_end) {  // too little yet to tell
-          held = data.size();
-          continue;
-        }
-        bom_checked = true;
+      if (first_bytes) {  // once a stream: its first bytes, never a line's
+        first_bytes = false;
         // A UTF-8 byte order mark (spreadsheet CSV exports write one) would glue onto the
         // first name.
         data.remove_prefix(utf8_mark_or_refuse(data));
       }
       std::size_t start = 0;
+      // The LF of a CRLF whose CR ended the last read's bytes.
+      if (lf_may_follow_ && !data.empty() && data.front() == '\n') start = 1;
+      lf_may_follow_ = false;
+      // A line ends at LF, CRLF or a bare CR (old Mac tools, some serial terminals). Each found
+      // by memchr over the buffer, the CR again only once passed: a file without CRs costs one
+      // search a read, and its lines take the LF-only loop.
+      std::size_t lf = data.find('\n', start);
+      std::size_t cr = data.find('\r', start);
       while (true) {
-        const std::size_t end = data.find('\n', start);
+        if (cr == std::string_view::npos) {  // no CR in the rest of these bytes
+          for (; lf != std::string_view::npos; lf = data.find('\n', start)) {
+            line(data.substr(start, lf - start));
+            start = lf + 1;
+          }
+          break;
+        }
+        const std::size_t end = std::min(lf, cr);
         if (end == std::string_view::npos) break;
         line(data.substr(start, end - start));
         start = end + 1;
+        if (end == cr) {
+          if (start == data.size()) {  // its LF, if any, comes with the next read
+            lf_may_follow_ = !at_end;
+          } else if (data[start] == '\n') {
+            ++start;
+          }
+          cr = data.find('\r', start);
+        }
+        if (lf < start) lf = data.find('\n', start);
       }
       std::string_view rest = data.substr(start);
       if (at_end) {
-        if (!rest.empty()) line(rest);
+        if (!rest.empty()) line(rest, true);
         return;
       }
       if (rest.size() > kMaxLineBytes) {  // no newline in a whole buffer
@@ -71,29 +139,39 @@ class LineStream {
     }
   }
 
- private:
-  void line(std::string_view text) {
+  // `unterminated`: the input's last line, no line end after it.
+  void line(std::string_view text, bool unterminated = false) {
     ++line_number_;
     if (discarding_) {  // the end of a line too long to hold, already counted
       discarding_ = false;
       return;
     }
     try {
-      reader_.feed(text, line_number_);
+      if (unterminated) {
+        reader_.feed_unterminated(text, line_number_);
+      } else {
+        reader_.feed(text, line_number_);
+      }
     } catch (const SampleFileError& error) {
-      throw with_binary_hint(error, text);
+      throw with_advice(error, text);
     }
   }
 
   // The error path only: a line of this error holding control bytes (NUL, ...) is most likely
-  // a binary bridge capture given as text, whose "is not a number" says nothing of what to do.
-  SampleFileError with_binary_hint(const SampleFileError& error, std::string_view text) const {
-    if (error.line() != line_number_ || !holds_control_bytes(text)) return error;
-    return SampleFileError(error.line(),
-                           std::string(error.what()) +
-                               "; the line holds bytes that are not text: this looks like a "
-                               "binary capture of the bridge",
-                           true);
+  // a binary bridge capture given as text, whose "is not a number" says nothing of what to do;
+  // any other bad line can be skipped.
+  SampleFileError with_advice(const SampleFileError& error, std::string_view text) const {
+    if (error.line() != line_number_) return error;
+    if (holds_control_bytes(text)) {
+      return SampleFileError(error.line(),
+                             std::string(error.what()) +
+                                 "; the line holds bytes that are not text: this looks like a "
+                                 "binary capture of the bridge",
+                             true, error.bad_line());
+    }
+    if (!error.bad_line()) return error;
+    return SampleFileError(error.line(), std::string(error.what()) + std::string(kSkipBadAdvice),
+                           false, true);
   }
 
   // The bytes of the UTF-8 byte order mark `start` begins with (0 without one); text that is
@@ -108,22 +186,23 @@ class LineStream {
                                    encoding + " byte order mark); save it as UTF-8 (iconv -f " +
                                    encoding + " -t UTF-8)");
     }
-    if (start.starts_with(kGzipMagic)) {
-      throw SampleFileError(1,
-                            "line 1: the data is gzip-compressed (it starts with gzip's magic "
-                            "bytes); give the file a name ending .gz, or decompress it first "
-                            "(zcat)");
-    }
     return mark == nullptr ? 0 : mark->bytes.size();
   }
 
   // A full buffer without a newline: malformed, or skipped up to its newline with skip_bad.
   void too_long() {
     if (discarding_) return;
-    reader_.skip_or_throw(line_number_ + 1, "longer than " + std::to_string(kMaxLineBytes) +
-                                                " bytes, not a sample line");
+    try {
+      reader_.skip_or_throw(line_number_ + 1, "longer than " + std::to_string(kMaxLineBytes) +
+                                                  " bytes, not a sample line");
+    } catch (const SampleFileError& error) {
+      throw SampleFileError(error.line(), error.what() + std::string(kSkipBadAdvice), false, true);
+    }
     discarding_ = true;
   }
+
+  // What every error of a bad line ends with, unless it looks like a binary capture.
+  static constexpr std::string_view kSkipBadAdvice = " (--skip-bad skips such lines)";
 
   // gzip's magic bytes (RFC 1952, 2.3.1): not a byte order mark, so not in their table.
   static constexpr std::string_view kGzipMagic = "\x1F\x8B";
@@ -136,7 +215,8 @@ class LineStream {
   SampleFileReader& reader_;
   std::unique_ptr<char[]> buffer_;
   std::size_t line_number_ = 0;
-  bool discarding_ = false;  // inside a line too long to hold
+  bool discarding_ = false;     // inside a line too long to hold
+  bool lf_may_follow_ = false;  // the last read's bytes ended with a CR
 };
 
 }  // namespace magcal::input::detail

@@ -57,13 +57,7 @@ std::optional<std::array<JsonPath, 3>> choose_json_keys(const nlohmann::json& ob
 }  // namespace
 
 void SampleFileReader::feed_json(std::string_view line, std::size_t line_number) {
-  const auto bad = [&](const std::string& problem) {
-    if (options_.skip_bad) {
-      ++file_.skipped_lines;
-      return;
-    }
-    throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " + problem);
-  };
+  const auto bad = [&](const std::string& problem) { skip_or_throw(line_number, problem); };
   state_ = ReaderState::expecting_data;
   const nlohmann::json object = nlohmann::json::parse(line, nullptr, false);
   if (object.is_discarded() || !object.is_object()) {

@@ -1,6 +1,6 @@
 // The sample-file reader's sources (the rules are in sample_file.hpp): text in memory, a stream
-// (stdin), a plain file, and the dispatch of a path to the plain or the gzip reader
-// (gzip_file.cpp). Each runs the reader (sample_reader.hpp) over one LineStream.
+// (stdin), a file. Each runs the reader (sample_reader.hpp) over one LineStream, which inflates
+// gzip data of any of them (gzip_file.cpp).
 #include "magcal/input/sample_file.hpp"
 
 #include <algorithm>
@@ -93,14 +93,9 @@ int open_or_throw(const std::string& path) {
 
 namespace {
 
-bool ends_with(const std::string& text, std::string_view suffix) {
-  return text.size() >= suffix.size() &&
-         std::string_view(text).substr(text.size() - suffix.size()) == suffix;
-}
-
-// Both readers of a path keep the samples (sink null) or hand them to the sink.
-SampleScan read_plain(const std::string& path, const SampleFileOptions& options,
-                      const SampleChunkSink* sink) {
+// The samples kept (sink null) or handed to the sink. gzip data is told by its first bytes.
+SampleScan read_path(const std::string& path, const SampleFileOptions& options,
+                     const SampleChunkSink* sink) {
   const int fd = detail::open_or_throw(path);
   struct Closer {
     int fd;
@@ -124,12 +119,6 @@ SampleScan read_plain(const std::string& path, const SampleFileOptions& options,
   SampleFile file = reader.finish();
   return {std::move(file), detail::identity_of(info),
           detail::identity_of(detail::stat_of(fd, path))};
-}
-
-SampleScan read_path(const std::string& path, const SampleFileOptions& options,
-                     const SampleChunkSink* sink) {
-  if (ends_with(path, ".gz")) return detail::read_gzip(path, options, sink);
-  return read_plain(path, options, sink);
 }
 
 }  // namespace

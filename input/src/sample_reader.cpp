@@ -48,7 +48,8 @@ void SampleFileReader::feed_general(std::string_view line, std::size_t line_numb
   } catch (const SampleFileError& error) {
     if (!semicolon_separated_ || error.line() != line_number) throw;
     // Its fields were read with ';' and ',' replaced: say what the line is as written and why.
-    throw SampleFileError(line_number, error.what() + semicolon_note(line), error.binary_capture());
+    throw SampleFileError(line_number, error.what() + semicolon_note(line), error.binary_capture(),
+                          error.bad_line());
   }
   // A ';' line read past before the header or data (a title, "Fs;50,00") decides nothing.
   if (semicolon_decided_line_ == line_number && header_line_ != line_number &&
@@ -233,10 +234,7 @@ bool SampleFileReader::choose_line_columns(std::size_t line_number, bool motionc
     ++file_.skipped_lines;  // only reached with skip_bad
     return false;
   }
-  if (!columns_known_ && !choose_default_columns(line_number)) {
-    ++file_.skipped_lines;  // only reached with skip_bad
-    return false;
-  }
+  if (!columns_known_ && !choose_default_columns(line_number)) return false;
   return true;
 }
 
@@ -244,11 +242,8 @@ void SampleFileReader::take_sample(std::size_t line_number, bool motioncal_raw) 
   std::string problem;
   Eigen::Vector3d sample;
   if (!parse_sample(sample, problem)) {
-    if (options_.skip_bad) {
-      ++file_.skipped_lines;
-      return;
-    }
-    throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " + problem);
+    skip_or_throw(line_number, problem);
+    return;
   }
   // After the sample's own checks, whose messages say more ("too few fields").
   if (field_count_ != 0 && fields_.size() != field_count_) {
@@ -283,11 +278,23 @@ std::string SampleFileReader::decimal_commas_problem(std::string_view line) cons
 }
 
 void SampleFileReader::skip_or_throw(std::size_t line_number, const std::string& problem) {
+  const std::string where = "line " + std::to_string(line_number) + ": ";
+  if (line_number == unterminated_line_ && is_cut_short()) {
+    ++file_.skipped_lines;
+    file_.warnings.push_back(where + "left out: the last line has no line end and is cut short (" +
+                             problem + "), as an interrupted capture leaves it");
+    return;
+  }
   if (options_.skip_bad) {
     ++file_.skipped_lines;
     return;
   }
-  throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " + problem);
+  throw SampleFileError(line_number, where + problem, false, true);
+}
+
+bool SampleFileReader::is_cut_short() const {
+  // A JSON line's fields_ are not split: any bad object after the first is a torn one.
+  return json_keys_.has_value() || (field_count_ != 0 && fields_.size() <= field_count_);
 }
 
 SampleFile SampleFileReader::finish() {
@@ -367,7 +374,6 @@ bool SampleFileReader::choose_default_columns(std::size_t line_number) {
     chosen[found++] = i;
   }
   if (found < 3) {
-    if (options_.skip_bad) return false;
     std::string problem =
         fields_.size() < 3
             ? "too few fields (" + std::to_string(fields_.size()) + "), a sample needs 3"
@@ -382,7 +388,8 @@ bool SampleFileReader::choose_default_columns(std::size_t line_number) {
         break;
       }
     }
-    throw SampleFileError(line_number, "line " + std::to_string(line_number) + ": " + problem);
+    skip_or_throw(line_number, problem);
+    return false;
   }
   file_.columns = chosen;
   columns_known_ = true;

@@ -67,8 +67,19 @@ class SampleFileReader {
   // first lines show how long a line is, so they are not copied as they grow.
   void expect_bytes(std::size_t bytes) { expected_bytes_ = bytes; }
 
-  // A malformed line that the line splitter found: skipped and counted with skip_bad.
+  // The last line, when the input ends without a line end after it.
+  [[gnu::always_inline]] void feed_unterminated(std::string_view line, std::size_t line_number) {
+    unterminated_line_ = line_number;
+    feed(line, line_number);
+  }
+
+  // Every malformed line comes here: skipped and counted with skip_bad, else an error (bad_line).
+  // An unterminated last line of no more fields than the data lines is a capture stopped
+  // mid-line: skipped, counted and warned of, even without skip_bad.
   void skip_or_throw(std::size_t line_number, const std::string& problem);
+
+  // The unterminated last line, malformed, is what an interrupted capture leaves.
+  bool is_cut_short() const;
 
   // After the last line: the checks of the whole file, then its result.
   SampleFile finish();
@@ -260,6 +271,7 @@ class SampleFileReader {
   std::size_t field_count_ = 0;          // fields of the first data line; 0 before it
   bool first_three_columns_ = false;     // file_.columns is {0, 1, 2}, once field_count_ is set
   std::size_t first_data_line_ = 0;      // its line number
+  std::size_t unterminated_line_ = 0;    // the last line's number, when no line end follows it
   std::size_t first_labelled_line_ = 0;  // the first labelled sample's line number, or 0
   struct TagCount {
     std::size_t lines = 0, first_line = 0;

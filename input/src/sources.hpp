@@ -1,5 +1,4 @@
-// What the readers of a path share: the descriptor opened and fstat'ed with errors that name the
-// path, and the gzip reader (gzip_file.cpp) the path reader hands a ".gz" name to. Internal to
+// The path reader's descriptor, opened and fstat'ed with errors that name the path. Internal to
 // input/.
 #pragma once
 
@@ -19,10 +18,5 @@ struct stat stat_of(int fd, const std::string& path);
 
 // What a file's fstat says of its identity.
 FileIdentity identity_of(const struct stat& info);
-
-// Reads the gzip file at `path` as read_path does a plain one: the samples kept (sink null) or
-// handed to the sink.
-SampleScan read_gzip(const std::string& path, const SampleFileOptions& options,
-                     const SampleChunkSink* sink);
 
 }  // namespace magcal::input::detail

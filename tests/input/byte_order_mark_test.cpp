@@ -1,7 +1,8 @@
 // The first bytes of one real file read by both of input/'s readers that know byte-order marks:
 // a token file refuses every mark, naming it; a sample file drops UTF-8's and refuses the others
-// with the way to convert. gzip's magic bytes are no byte-order mark: the sample reader names
-// them, and a token file starting with them is refused for its control byte as any other.
+// with the way to convert. gzip's magic bytes are no byte-order mark: the sample reader inflates
+// what follows them (here no gzip data), and a token file starting with them is refused for its
+// control byte as any other.
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -39,7 +40,7 @@ TEST(ByteOrderMarks, ATokenFileRefusesEachByNameAndASampleFileDropsUtf8sAndRefus
        "line 1: the file is UTF-16 text (it starts with a UTF-16 byte order mark); save it as "
        "UTF-8 (iconv -f UTF-16 -t UTF-8)"},
       {"gzip", "\x1F\x8B\x08", ": the token contains a space or control character",
-       "line 1: the data is gzip-compressed"},
+       "not valid gzip data: "},
   };
   for (const Case& c : cases) {
     SCOPED_TRACE(c.legend);
@@ -62,7 +63,8 @@ TEST(ByteOrderMarks, ATokenFileRefusesEachByNameAndASampleFileDropsUtf8sAndRefus
       read_sample_path(path.string(), {});
       ADD_FAILURE() << "read as text";
     } catch (const SampleFileError& error) {
-      EXPECT_EQ(error.line(), 1u);
+      // The marks are line 1's; gzip data is the file's as a whole.
+      EXPECT_EQ(error.line(), std::string_view(c.sample_error).starts_with("line 1") ? 1u : 0u);
       EXPECT_TRUE(std::string(error.what()).starts_with(c.sample_error)) << error.what();
     }
   }

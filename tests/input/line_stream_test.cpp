@@ -5,11 +5,13 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <iterator>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -173,7 +175,7 @@ TEST(LineStream, ALineOfTheLongestLengthIsReadAndOneByteMoreIsNot) {
 }
 
 // Each named on line 1 by its first bytes, through every source, and not read as lines.
-TEST(LineStream, Utf16TextAndGzipDataAreRefusedByTheirFirstBytes) {
+TEST(LineStream, Utf16TextIsRefusedByItsFirstBytes) {
   const TempDir dir("magcal-input");
   struct Case {
     const char* legend;
@@ -183,7 +185,6 @@ TEST(LineStream, Utf16TextAndGzipDataAreRefusedByTheirFirstBytes) {
   const std::vector<Case> cases = {
       {"UTF-16 little-endian", "\xFF\xFE", "line 1: the file is UTF-16 text"},
       {"UTF-16 big-endian", "\xFE\xFF", "line 1: the file is UTF-16 text"},
-      {"gzip", "\x1F\x8B\x08", "line 1: the data is gzip-compressed"},
   };
   for (const Case& c : cases) {
     SCOPED_TRACE(c.legend);
@@ -203,6 +204,115 @@ TEST(LineStream, Utf16TextAndGzipDataAreRefusedByTheirFirstBytes) {
         EXPECT_TRUE(std::string(error.what()).starts_with(c.message)) << error.what();
         EXPECT_FALSE(error.binary_capture());
       }
+    }
+  }
+}
+
+// gzip is told by its magic bytes, not by a name: a file of any name, a stream and text in
+// memory are inflated alike, and gzip inside gzip is named, with what to do.
+TEST(LineStream, GzipDataIsReadByItsMagicBytesFromEverySource) {
+  const TempDir dir("magcal-input");
+  const std::string text = varied_file(2 * kMaxLineBytes);
+  const std::vector<Eigen::Vector3d> expected = strtod_samples(text);
+  const fs::path upper = dir.path() / "SAMPLES.CSV.GZ";
+  write_gzip(upper, text);
+  const fs::path unnamed = dir.path() / "samples.txt";
+  write_gzip(unnamed, text);
+  std::ifstream packed_bytes(upper, std::ios::binary);
+  const std::string packed((std::istreambuf_iterator<char>(packed_bytes)), {});
+  ASSERT_TRUE(packed.starts_with("\x1F\x8B"));
+  std::istringstream stream(packed);
+  for (const auto& [legend, file] :
+       {std::pair{"upper-case name", read_sample_path(upper.string(), {})},
+        std::pair{"no .gz name", read_sample_path(unnamed.string(), {})},
+        std::pair{"istream", read_sample_file(stream, {})},
+        std::pair{"text", read_sample_text(packed, {})}}) {
+    SCOPED_TRACE(legend);
+    expect_same_samples(file, expected);
+  }
+  const fs::path twice = dir.path() / "samples.csv.gz.gz";
+  write_gzip(twice, packed);
+  try {
+    read_sample_path(twice.string(), {});
+    ADD_FAILURE() << "read";
+  } catch (const SampleFileError& error) {
+    EXPECT_EQ(std::string(error.what()),
+              "line 1: the data is gzip-compressed twice (gzip data inside gzip data); "
+              "decompress it once first (gunzip)");
+  }
+}
+
+// A bare CR ends a line as LF and CRLF do: old Mac tools and some serial terminals write it.
+// The same lines with any of the three ends give the same samples and the same line numbers,
+// also when a read ends between a CR and its LF (one byte a read, through a FIFO-like stream).
+TEST(LineStream, BareCrAndCrlfEndLinesAsLfDoes) {
+  const std::string lf = varied_file(kMaxLineBytes + 1000) + "1,x,3\n";
+  const auto with_ends = [&lf](std::string_view end) {
+    std::string out;
+    for (const char c : lf) out += c == '\n' ? std::string(end) : std::string(1, c);
+    return out;
+  };
+  const std::size_t bad_line = static_cast<std::size_t>(std::count(lf.begin(), lf.end(), '\n'));
+  const std::string good = lf.substr(0, lf.size() - 6);
+  const std::vector<Eigen::Vector3d> expected = strtod_samples(good);
+  const TempDir dir("magcal-input");
+  for (const std::string_view end : {"\n", "\r", "\r\n"}) {
+    SCOPED_TRACE(end == "\r" ? "CR" : end == "\n" ? "LF" : "CRLF");
+    const std::string text = with_ends(end);
+    const fs::path path = dir.path() / "samples.csv";
+    write_text(path, text);
+    SampleFileOptions skip;
+    skip.skip_bad = true;
+    const SampleFile file = read_sample_path(path.string(), skip);
+    expect_same_samples(file, expected);
+    EXPECT_EQ(file.skipped_lines, 1u);
+    try {
+      read_sample_text(text, {});
+      ADD_FAILURE() << "the bad last line was read";
+    } catch (const SampleFileError& error) {
+      EXPECT_EQ(error.line(), bad_line) << error.what();
+    }
+  }
+  // CRLF split between two reads: one line end, not an empty line between two.
+  const SampleFile crlf =
+      read_sample_text(std::string(kMaxLineBytes - 5, ' ') + "1,2,3\r\n4,5,6\r\n", {});
+  ASSERT_EQ(crlf.samples.size(), 2u);
+  EXPECT_EQ(crlf.samples[1], Eigen::Vector3d(4, 5, 6));
+  // Mixed ends, as a terminal that sent CR between LF lines leaves them.
+  const SampleFile mixed = read_sample_text("1,2,3\r4,5,6\n7,8,9\r\n1,1,1", {});
+  EXPECT_EQ(mixed.samples.size(), 4u);
+}
+
+// An interrupted capture ends mid-line, without a line end: that line is left out with a
+// warning naming it and counted as skipped. A bad line that does end, or a last line with more
+// fields than the data lines, is an error that says --skip-bad would skip it.
+TEST(LineStream, ATornLastLineIsLeftOutWithAWarning) {
+  for (const char* torn : {"7,8", "7,8,", "7,8,-", "{\"x\": 7, \"y"}) {
+    SCOPED_TRACE(torn);
+    const bool json = torn[0] == '{';
+    const std::string lines =
+        json ? "{\"x\": 1, \"y\": 2, \"z\": 3}\n{\"x\": 4, \"y\": 5, \"z\": 6}\n"
+             : "mx,my,mz\n1,2,3\n4,5,6\n";
+    const SampleFile file = read_sample_text(lines + torn, {});
+    ASSERT_EQ(file.samples.size(), 2u);
+    EXPECT_EQ(file.samples[1], Eigen::Vector3d(4, 5, 6));
+    EXPECT_EQ(file.skipped_lines, 1u);
+    ASSERT_EQ(file.warnings.size(), 1u);
+    const std::string line = json ? "line 3: " : "line 4: ";
+    EXPECT_TRUE(file.warnings[0].starts_with(line + "left out: the last line has no line end and "
+                                                    "is cut short ("))
+        << file.warnings[0];
+  }
+  for (const char* ended :
+       {"mx,my,mz\n1,2,3\n7,8\n", "mx,my,mz\n1,2,3\n7,8\n4,5,6", "mx,my,mz\n1,2,3\n4,5,6,7"}) {
+    SCOPED_TRACE(ended);
+    try {
+      read_sample_text(ended, {});
+      ADD_FAILURE() << "read";
+    } catch (const SampleFileError& error) {
+      EXPECT_TRUE(error.bad_line());
+      EXPECT_TRUE(std::string(error.what()).ends_with(" (--skip-bad skips such lines)"))
+          << error.what();
     }
   }
 }

@@ -1370,9 +1370,9 @@ TEST(SampleFile, AMotionCalRawLineWithoutItsNineFieldsIsBad) {
       ADD_FAILURE() << "read";
     } catch (const SampleFileError& e) {
       EXPECT_EQ(e.line(), line);
-      EXPECT_EQ(std::string(e.what()), "line " + std::to_string(line) +
-                                           ": a MotionCal Raw: line has 9 fields, this one " +
-                                           std::to_string(fields));
+      EXPECT_EQ(std::string(e.what()),
+                "line " + std::to_string(line) + ": a MotionCal Raw: line has 9 fields, this one " +
+                    std::to_string(fields) + " (--skip-bad skips such lines)");
     }
     const SampleFile skipped = read(text, {}, true);
     EXPECT_EQ(skipped.samples, (std::vector<Eigen::Vector3d>{{0.7, 0.8, 0.9}}));  // 0.1 uT

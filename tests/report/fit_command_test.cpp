@@ -690,8 +690,7 @@ TEST_F(FitCommand, ACutShortGzipFileIsAnInputError) {
   std::ofstream(damaged, std::ios::binary) << bytes;
   const RunResult r = run({damaged.string()});
   EXPECT_EQ(r.exit_status, 2) << r.out;
-  EXPECT_NE(r.err.find("'" + damaged.string() + "' is not valid gzip data: "), std::string::npos)
-      << r.err;
+  EXPECT_NE(r.err.find(damaged.string() + ": not valid gzip data: "), std::string::npos) << r.err;
   EXPECT_EQ(r.err.find("<fd:"), std::string::npos) << r.err;
 }
 
@@ -960,18 +959,33 @@ TEST_F(FitCommand, AStdinThatCannotBeReadIsAReadErrorForFitAndVerify) {
   EXPECT_EQ(verify.out, "");
 }
 
-// Gzip on stdin and UTF-16 text hold NULs and bytes no text has: the advice for a binary capture
-// of the bridge (decode it first) would lead nowhere. Each is named, with what to do.
-TEST_F(FitCommand, GzipOnStdinAndUtf16TextAreNamedNotTakenForABridgeCapture) {
-  const fs::path gz = dir_ / "samples.gz";
+// gzip is told by its magic bytes: on stdin, and in a file of any name, it is read as the plain
+// file is; gzip inside gzip is named, not read as a binary capture. UTF-16 text holds NULs: the
+// advice for a binary capture of the bridge (decode it first) would lead nowhere, so it is
+// named, with what to do.
+TEST_F(FitCommand, GzipIsReadByItsMagicBytesAndUtf16TextIsNamedNotTakenForABridgeCapture) {
+  const RunResult plain = run({kBazhin});
+  ASSERT_EQ(plain.exit_status, 0) << plain.err;
+  const fs::path gz = dir_ / "SAMPLES.TXT.GZ";
   magcal::testing::write_gzip(gz, slurp(kBazhin));
-  const RunResult piped = run({"-"}, gz);
-  EXPECT_EQ(piped.exit_status, 2) << piped.err;
-  EXPECT_NE(piped.err.find("stdin: line 1: the data is gzip-compressed"), std::string::npos)
-      << piped.err;
-  EXPECT_EQ(piped.err.find("decode"), std::string::npos) << piped.err;
-  const RunResult named = run({gz.string()});  // the same bytes under a .gz name are read
-  EXPECT_EQ(named.exit_status, 0) << named.err;
+  for (const std::vector<std::string>& args :
+       {std::vector<std::string>{"-"}, {gz.string()}, {"--low-memory", gz.string()}}) {
+    const RunResult r = run(args, gz);
+    EXPECT_EQ(r.exit_status, 0) << r.err;
+    EXPECT_EQ(r.out, plain.out);
+  }
+  const fs::path twice = dir_ / "samples.gz.gz";
+  magcal::testing::write_gzip(twice, slurp(gz));
+  const RunResult doubled = run({twice.string()});
+  EXPECT_EQ(doubled.exit_status, 2) << doubled.err;
+  EXPECT_NE(doubled.err.find("gzip-compressed twice"), std::string::npos) << doubled.err;
+  EXPECT_NE(doubled.err.find("decompress it once first (gunzip)"), std::string::npos)
+      << doubled.err;
+  EXPECT_EQ(doubled.err.find("decode"), std::string::npos) << doubled.err;
+  // --low-memory reads the file once per pass: stdin, gzip or not, is refused saying why.
+  const RunResult low = run({"--low-memory", "-"}, gz);
+  EXPECT_EQ(low.exit_status, 2);
+  EXPECT_NE(low.err.find("stdin cannot be read again"), std::string::npos) << low.err;
 
   std::string utf16 = "\xFF\xFE";  // little-endian, as Windows' editors write it
   for (const char c : slurp(kBazhin)) utf16 += std::string{c, '\0'};
@@ -979,6 +993,58 @@ TEST_F(FitCommand, GzipOnStdinAndUtf16TextAreNamedNotTakenForABridgeCapture) {
   EXPECT_EQ(wide.exit_status, 2) << wide.err;
   EXPECT_NE(wide.err.find("line 1: the file is UTF-16 text"), std::string::npos) << wide.err;
   EXPECT_EQ(wide.err.find("decode"), std::string::npos) << wide.err;
+}
+
+// Line ends as old Mac tools write them (a bare CR) read as LF: the same result in memory and
+// with --low-memory, and an error names the same line.
+TEST_F(FitCommand, BareCrLineEndsFitAsLfDoesInMemoryAndWithLowMemory) {
+  const RunResult plain = run({kBazhin});
+  ASSERT_EQ(plain.exit_status, 0) << plain.err;
+  std::string text = slurp(kBazhin);
+  std::replace(text.begin(), text.end(), '\n', '\r');
+  const fs::path cr = write_file("cr.txt", text);
+  for (const std::vector<std::string>& args :
+       {std::vector<std::string>{cr.string()}, {"--low-memory", cr.string()}}) {
+    const RunResult r = run(args);
+    EXPECT_EQ(r.exit_status, 0) << r.err;
+    EXPECT_EQ(r.out, plain.out);
+  }
+  const fs::path bad = write_file("bad_cr.txt", "1 2 3\r4 5 6\rx 8 9\r7 8 9\r");
+  const RunResult r = run({bad.string()});
+  EXPECT_EQ(r.exit_status, 2);
+  EXPECT_NE(r.err.find("line 3: field 1 'x' is not a number (--skip-bad skips such lines)"),
+            std::string::npos)
+      << r.err;
+}
+
+// A capture stopped with Ctrl-C ends mid-line: that line is left out, warned of by number and
+// counted in samples.skipped_lines, in memory and with --low-memory alike.
+TEST_F(FitCommand, ATornLastLineIsLeftOutWithAWarningAndCounted) {
+  std::string text = slurp(kBazhin);
+  const RunResult whole = run({kBazhin});
+  ASSERT_EQ(whole.exit_status, 0) << whole.err;
+  const auto lines = static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n'));
+  const fs::path torn = write_file("torn.txt", text + "-163 6");
+  for (const std::vector<std::string>& args :
+       {std::vector<std::string>{torn.string()}, {"--low-memory", torn.string()}}) {
+    const RunResult r = run(args);
+    ASSERT_EQ(r.exit_status, 0) << r.err;
+    EXPECT_EQ(r.err, "magcal fit: " + torn.string() + ": warning: line " +
+                         std::to_string(lines + 1) +
+                         ": left out: the last line has no line end and is cut short (too few "
+                         "fields (2), a sample needs 3), as an interrupted capture leaves it\n");
+    const json j = json::parse(r.out);
+    EXPECT_EQ(j["samples"]["skipped_lines"], 1);
+    EXPECT_EQ(j["calibration"], json::parse(whole.out)["calibration"]);
+  }
+  // Ended by a line end, the same line is a bad line as before, and the error says so.
+  const fs::path ended = write_file("ended.txt", text + "-163 6\n");
+  const RunResult r = run({ended.string()});
+  EXPECT_EQ(r.exit_status, 2);
+  EXPECT_NE(r.err.find("line " + std::to_string(lines + 1) +
+                       ": too few fields (2), a sample needs 3 (--skip-bad skips such lines)"),
+            std::string::npos)
+      << r.err;
 }
 
 TEST_F(FitCommand, SameInputSameOutput) {

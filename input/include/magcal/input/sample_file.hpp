@@ -32,7 +32,7 @@ struct SampleFileOptions {
 struct SampleFile {
   std::vector<Eigen::Vector3d> samples;  // empty after a scan (scan_sample_path)
   std::size_t sample_count = 0;          // samples read: samples.size(), or a scan's count
-  std::size_t skipped_lines = 0;
+  std::size_t skipped_lines = 0;         // bad lines skip_bad skipped, and a torn last line
   // Lines before the header with fewer than three numbers (a logger's "Fs,50.00"), a sketch's
   // banner before the data ("Max Value: 800.00 uT"), tagged serial-monitor records other than
   // "Raw:" that are no labelled sample (MotionCal's "Uni:", "Cal1:", a sketch's "Sensor:
@@ -78,17 +78,24 @@ inline std::string chip_comment_line(std::string_view chip, ChipSource source) {
 // Error with the 1-based line number it concerns (0 when not about one line).
 class SampleFileError : public std::runtime_error {
  public:
-  SampleFileError(std::size_t line, const std::string& message, bool binary_capture = false)
-      : std::runtime_error(message), line_(line), binary_capture_(binary_capture) {}
+  SampleFileError(std::size_t line, const std::string& message, bool binary_capture = false,
+                  bool bad_line = false)
+      : std::runtime_error(message),
+        line_(line),
+        binary_capture_(binary_capture),
+        bad_line_(bad_line) {}
   std::size_t line() const { return line_; }
   // The bad line holds bytes that are not text, and the message says it looks like a binary
   // capture of the bridge: the command completes it with the pipe that reads one (magcal
   // decode into itself), which the reader, shared by several commands, cannot name.
   bool binary_capture() const { return binary_capture_; }
+  // A malformed line, which skip_bad would have skipped (the message says so).
+  bool bad_line() const { return bad_line_; }
 
  private:
   std::size_t line_;
   bool binary_capture_;
+  bool bad_line_;
 };
 
 // Reads one sample per line: numbers separated by commas or whitespace; '#' lines and a header
@@ -170,15 +177,23 @@ class SampleFileError : public std::runtime_error {
 //   header's line), listing the header's names.
 // - A line longer than kMaxLineBytes is malformed (the reader holds one buffer of that size and
 //   a newline).
-// - UTF-16 text (its byte order mark) and gzip data in a file not named .gz are refused on line
-//   1, saying how to convert them.
+// - A line ends at LF, CRLF or a bare CR; line numbers count those ends.
+// - gzip data is told by its magic bytes (1f 8b), whatever the source or its name, and inflated
+//   (members joined with cat read as one); gzip inside it is refused on line 1, saying to
+//   decompress it once. UTF-16 text (its byte order mark) is refused on line 1, saying how to
+//   convert it.
+// - A malformed line's error ends " (--skip-bad skips such lines)" (SampleFileError::bad_line),
+//   unless it looks like a binary capture. The last line, with no line end after it, is what a
+//   capture stopped mid-line leaves: malformed and of no more fields than the data lines (or
+//   a bad JSON object after JSON lines), it is left out, counted in skipped_lines and warned
+//   of by number, even without skip_bad.
 //
 // Every form streams: the bytes pass through one buffer of kMaxLineBytes, each line is parsed
 // in place where it lies, and only the samples are kept.
 SampleFile read_sample_file(std::istream& in, const SampleFileOptions& options);
 // The same over text already in memory.
 SampleFile read_sample_text(std::string_view text, const SampleFileOptions& options);
-// Reads the file at `path` (gzip-compressed when the name ends in ".gz"); throws
+// Reads the file at `path` (gzip or not by its first bytes); throws
 // SampleFileError (line 0) when it cannot be opened, read or decompressed.
 SampleFile read_sample_path(const std::string& path, const SampleFileOptions& options);
 
@@ -203,7 +218,7 @@ struct SampleScan {
 };
 
 // Reads the file at `path` exactly as read_sample_path does (the same rules, errors, counts and
-// warnings; gzip by ".gz") but keeps no samples: they go to `sink` through one buffer of
+// warnings; gzip by its first bytes) but keeps no samples: they go to `sink` through one buffer of
 // kScanChunkSamples, and file.sample_count counts them. So memory does not grow with the file,
 // and a caller can read a file once per pass over its samples. Lets through what `sink` throws.
 SampleScan scan_sample_path(const std::string& path, const SampleFileOptions& options,
