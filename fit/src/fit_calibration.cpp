@@ -19,6 +19,7 @@
 #include "scatter_sum.hpp"
 #include "sphere_internal.hpp"
 #include "verdict.hpp"
+#include "within_words.hpp"
 
 namespace magcal::fit {
 namespace {
@@ -492,24 +493,30 @@ class OutlierRounds {
       // A word of 64 samples at a time: their bits first, then only the samples that changed
       // side (few, after the first rounds) and, when gathering, the selected ones, each in
       // increasing order as before.
+      // The bits come a block at a time, which is still in the cache for the second look.
       const Eigen::Vector3d* data = held_->data();
-      for (std::size_t word = 0; word * 64 < n; ++word) {
-        const std::size_t begin = word * 64;
-        const std::size_t count = std::min<std::size_t>(64, n - begin);
-        const std::uint64_t in = residual_.within_bits(data + begin, count, limit);
-        const std::uint64_t was = mask_[word];
-        next_[word] = in;
-        p.kept += static_cast<std::size_t>(std::popcount(in));
-        if constexpr (kGather) {
-          for (std::uint64_t rest = was; rest != 0; rest &= rest - 1) {
-            gather->add(data[begin + static_cast<std::size_t>(std::countr_zero(rest))]);
+      const std::size_t words = mask_.size();
+      for (std::size_t first = 0; first < words; first += kBlockWords) {
+        const std::size_t last = std::min(words, first + kBlockWords);
+        const std::size_t end = std::min(n, last * 64);
+        detail::within_words(residual_, data + first * 64, end - first * 64, limit,
+                             next_.data() + first);
+        for (std::size_t word = first; word < last; ++word) {
+          const std::size_t begin = word * 64;
+          const std::uint64_t in = next_[word];
+          const std::uint64_t was = mask_[word];
+          p.kept += static_cast<std::size_t>(std::popcount(in));
+          if constexpr (kGather) {
+            for (std::uint64_t rest = was; rest != 0; rest &= rest - 1) {
+              gather->add(data[begin + static_cast<std::size_t>(std::countr_zero(rest))]);
+            }
           }
-        }
-        for (std::uint64_t rest = in ^ was; rest != 0; rest &= rest - 1) {
-          const std::size_t i = begin + static_cast<std::size_t>(std::countr_zero(rest));
-          ++p.changed;
-          p.groups[group_of(i, n, groups)].add((data[i] - scaling_.center) / scaling_.scale,
-                                               (in & bit_of(i)) != 0 ? 1.0 : -1.0);
+          for (std::uint64_t rest = in ^ was; rest != 0; rest &= rest - 1) {
+            const std::size_t i = begin + static_cast<std::size_t>(std::countr_zero(rest));
+            ++p.changed;
+            p.groups[group_of(i, n, groups)].add((data[i] - scaling_.center) / scaling_.scale,
+                                                 (in & bit_of(i)) != 0 ? 1.0 : -1.0);
+          }
         }
       }
     } else {
@@ -521,6 +528,8 @@ class OutlierRounds {
   }
 
   static std::uint64_t bit_of(std::size_t i) { return std::uint64_t{1} << (i % 64); }
+  // 4096 samples (96 KiB) a block.
+  static constexpr std::size_t kBlockWords = 64;
 
   const SamplePasses& samples_;
   const std::vector<Eigen::Vector3d>* held_;
