@@ -43,6 +43,14 @@ std::size_t moment_index(int a, int b, int c) {
       a)][static_cast<std::size_t>(b)][static_cast<std::size_t>(c)]);
 }
 
+}  // namespace
+
+double moment_of(const MomentSums& moments, int a, int b, int c) {
+  return moments.sum[moment_index(a, b, c)];
+}
+
+namespace {
+
 // Exponents of the full quadric's monomials: x^2, y^2, z^2, xy, xz, yz, x, y, z, 1.
 constexpr std::array<std::array<int, 3>, kQuadricTerms> kQuadricExponents = {{
     {2, 0, 0},

@@ -68,6 +68,9 @@ struct MomentSums {
   MomentSums& operator-=(const MomentSums& other);
 };
 
+// The sum of x^a y^b z^c (a + b + c <= 4) in `moments`.
+double moment_of(const MomentSums& moments, int a, int b, int c);
+
 // Psi(s) = c0 + s c1 + s^2 c2 for the full ten-term basis, divided by the sample count.
 struct ScatterPolynomial {
   Eigen::Matrix<double, kQuadricTerms, kQuadricTerms> c0;

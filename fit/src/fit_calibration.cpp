@@ -1,10 +1,12 @@
 // fit_calibration: robust ALS ellipsoid fit, jackknife standard deviations, verdict.
 // The method and every threshold are described in fit/README.md.
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <initializer_list>
 #include <optional>
 #include <string>
 #include <utility>
@@ -459,10 +461,24 @@ class OutlierRounds {
     double limit = 0;
   };
 
-  // `gather`, when not null, is fed the samples of the current selection in the same pass.
-  Proposal propose(double limit, detail::VerificationGather* gather) {
-    return gather != nullptr ? propose_with<true>(limit, gather)
-                             : propose_with<false>(limit, nullptr);
+  Proposal propose(double limit) {
+    Proposal p{sums_, 0, 0, limit};
+    if (held_ != nullptr) {
+      propose_held(p, limit);
+    } else {
+      const std::size_t n = samples_.size();
+      const std::size_t groups = sums_.size();
+      for_each_sample(samples_, [&](std::size_t i, const Eigen::Vector3d& m) {
+        const bool was = selection_.contains(i, m);
+        const bool in = residual_(m) <= limit;
+        p.kept += in ? 1 : 0;
+        if (in == was) return;
+        ++p.changed;
+        p.groups[group_of(i, n, groups)].add((m - scaling_.center) / scaling_.scale,
+                                             in ? 1.0 : -1.0);
+      });
+    }
+    return p;
   }
 
   // Makes a proposal, the latest one, the selection.
@@ -473,58 +489,30 @@ class OutlierRounds {
   detail::Inliers selection() const;
 
  private:
-  template <bool kGather>
-  Proposal propose_with(double limit, detail::VerificationGather* gather) {
-    Proposal p{sums_, 0, 0, limit};
-    const std::size_t n = samples_.size();
+  // propose for samples in memory: a block of words of 64 samples at a time, their bits first,
+  // then only the samples that changed side (few, after the first rounds), in increasing order.
+  // The block is still in the cache for the second look.
+  void propose_held(Proposal& p, double limit) {
+    const Eigen::Vector3d* data = held_->data();
+    const std::size_t n = held_->size();
     const std::size_t groups = sums_.size();
-    // Always inlined: with the gather GCC kept it a call per sample.
-    const auto take = [&](std::size_t i, const Eigen::Vector3d& m, bool was, bool in)
-        __attribute__((always_inline)) {
-      if constexpr (kGather) {
-        if (was) gather->add(m);
-      }
-      p.kept += in ? 1 : 0;
-      if (in == was) return;
-      ++p.changed;
-      p.groups[group_of(i, n, groups)].add((m - scaling_.center) / scaling_.scale, in ? 1.0 : -1.0);
-    };
-    if (held_ != nullptr) {
-      // A word of 64 samples at a time: their bits first, then only the samples that changed
-      // side (few, after the first rounds) and, when gathering, the selected ones, each in
-      // increasing order as before.
-      // The bits come a block at a time, which is still in the cache for the second look.
-      const Eigen::Vector3d* data = held_->data();
-      const std::size_t words = mask_.size();
-      for (std::size_t first = 0; first < words; first += kBlockWords) {
-        const std::size_t last = std::min(words, first + kBlockWords);
-        const std::size_t end = std::min(n, last * 64);
-        detail::within_words(residual_, data + first * 64, end - first * 64, limit,
-                             next_.data() + first);
-        for (std::size_t word = first; word < last; ++word) {
-          const std::size_t begin = word * 64;
-          const std::uint64_t in = next_[word];
-          const std::uint64_t was = mask_[word];
-          p.kept += static_cast<std::size_t>(std::popcount(in));
-          if constexpr (kGather) {
-            for (std::uint64_t rest = was; rest != 0; rest &= rest - 1) {
-              gather->add(data[begin + static_cast<std::size_t>(std::countr_zero(rest))]);
-            }
-          }
-          for (std::uint64_t rest = in ^ was; rest != 0; rest &= rest - 1) {
-            const std::size_t i = begin + static_cast<std::size_t>(std::countr_zero(rest));
-            ++p.changed;
-            p.groups[group_of(i, n, groups)].add((data[i] - scaling_.center) / scaling_.scale,
-                                                 (in & bit_of(i)) != 0 ? 1.0 : -1.0);
-          }
+    const std::size_t words = mask_.size();
+    for (std::size_t first = 0; first < words; first += kBlockWords) {
+      const std::size_t last = std::min(words, first + kBlockWords);
+      const std::size_t end = std::min(n, last * 64);
+      detail::within_words(residual_, data + first * 64, end - first * 64, limit,
+                           next_.data() + first);
+      for (std::size_t word = first; word < last; ++word) {
+        const std::uint64_t in = next_[word];
+        p.kept += static_cast<std::size_t>(std::popcount(in));
+        for (std::uint64_t rest = in ^ mask_[word]; rest != 0; rest &= rest - 1) {
+          const std::size_t i = word * 64 + static_cast<std::size_t>(std::countr_zero(rest));
+          ++p.changed;
+          p.groups[group_of(i, n, groups)].add((data[i] - scaling_.center) / scaling_.scale,
+                                               (in & bit_of(i)) != 0 ? 1.0 : -1.0);
         }
       }
-    } else {
-      for_each_sample(samples_, [&](std::size_t i, const Eigen::Vector3d& m) {
-        take(i, m, selection_.contains(i, m), residual_(m) <= limit);
-      });
     }
-    return p;
   }
 
   static std::uint64_t bit_of(std::size_t i) { return std::uint64_t{1} << (i % 64); }
@@ -571,9 +559,6 @@ struct RobustFit {
   detail::Inliers inliers;
   std::size_t inlier_count = 0;
   Scaling scaling;
-  // The verification's sums of the inliers under the fit, when the round that confirmed them
-  // gathered them.
-  std::optional<detail::VerificationGather> verification;
 };
 
 struct RobustOutcome {
@@ -593,8 +578,7 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
       out.refusal = first.refusal;
       return out;
     }
-    out.fit = RobustFit{*first.ellipsoid, start.groups, start.kept,
-                        start.kept_count, scaling,      std::nullopt};
+    out.fit = RobustFit{*first.ellipsoid, start.groups, start.kept, start.kept_count, scaling};
     return out;
   }
   std::optional<InputEllipsoid> current = first.ellipsoid;
@@ -615,8 +599,6 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
   // memory (-Wmaybe-uninitialized, a false positive) and a -Werror build stops.
   InputEllipsoid fitted = *current;
   bool have_fit = current_is_model;
-  const double target = options.field.value_or(1.0);
-  std::optional<detail::VerificationGather> confirmed;
   bool judged_by_probe = false;  // `current` is the probe's fit, not the selection's
   for (int iteration = 0; iteration < kMaxOutlierIterations; ++iteration) {
     rounds.measure(*current, iteration == 0);
@@ -645,17 +627,7 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
       const double sigma = std::max(kMadToSigma * rounds.kth(n / 2), floor);
       limit = kOutlierThreshold * sigma;
     }
-    // From the third round on the selection has usually settled: the round that confirms it
-    // (nothing changes side) also gathers the verification's sums of the selection under this
-    // round's ellipsoid, which is then the fit's. A round that changes something throws them
-    // away.
-    std::optional<detail::VerificationGather> gather;
-    if (iteration >= 2 && have_fit && !judged_by_probe) {
-      if (const auto K = k_from_a(current->A, options.form, target)) {
-        gather.emplace(*K, current->b, scaling.center);
-      }
-    }
-    OutlierRounds::Proposal next = rounds.propose(limit, gather ? &*gather : nullptr);
+    OutlierRounds::Proposal next = rounds.propose(limit);
     if (next.kept < minimum) break;
     if (judged_by_probe && next.changed == 0 && have_fit) {
       // Nothing changed side under the probe's ellipsoid: the selection's own fit judges next.
@@ -663,10 +635,7 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
       current = fitted;
       continue;
     }
-    if (iteration > 0 && next.changed == 0 && have_fit) {
-      confirmed = std::move(gather);
-      break;
-    }
+    if (iteration > 0 && next.changed == 0 && have_fit) break;
     Solved refit = solve_moments(total_of(next.groups), model, scaling, std::nullopt);
     if (!refit.ellipsoid) {
       if (have_fit) break;  // keep the last good selection and its fit
@@ -683,8 +652,8 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
     out.refusal = first.refusal;
     return out;
   }
-  out.fit = RobustFit{fitted,  rounds.groups(),     rounds.selection(), rounds.selected_count(),
-                      scaling, std::move(confirmed)};
+  out.fit = RobustFit{fitted, rounds.groups(), rounds.selection(), rounds.selected_count(),
+                      scaling};
   return out;
 }
 
@@ -807,14 +776,12 @@ void shape_of(FitResult& r) {
       std::max(largest_abs(r.K_stddev) / singular(0), largest_abs(r.b_stddev) / r.field_radius);
 }
 
-// Step: verification sphere fit of the calibrated inliers, the same of the raw inliers,
-// coverage, and the thinness of the calibrated samples (a ring or a narrow band leaves one
-// axis unseen). Returns the planarity, nullopt when the sphere fit fails.
-std::optional<double> verify(const SamplePasses& samples, const Inliers& selected, FitResult& r,
-                             const Eigen::Vector3d& near, VerificationGather* gathered) {
-  auto spheres = gathered != nullptr
-                     ? gathered->finish(samples, selected)
-                     : detail::verification_spheres(samples, selected, r.K, r.b, near);
+namespace {
+
+// Step: the verification sphere fit of the calibrated inliers, the same of the raw inliers and
+// the coverage into r, and the thinness of the calibrated samples (a ring or a narrow band
+// leaves one axis unseen). Returns the planarity, nullopt when a sphere fit failed.
+std::optional<double> verified(std::optional<VerificationSpheres> spheres, FitResult& r) {
   if (!spheres) return std::nullopt;
   r.verification = spheres->calibrated.sphere;
   r.uncalibrated = spheres->raw.sphere;
@@ -827,6 +794,39 @@ std::optional<double> verify(const SamplePasses& samples, const Inliers& selecte
   return spread(2) > 0 ? spread(0) / spread(2) : 0;
 }
 
+// The sphere fit's sums of x = L u over the samples whose scaled coordinates u `moments` sums:
+// each is a moment of order 3 or less (sum |x|^2 x_k = L_k. sum (u^T L^T L u) u), so no pass
+// over the samples makes them.
+SphereMoments sphere_moments_of(const MomentSums& moments, const Eigen::Matrix3d& L) {
+  // The sum of u_i u_j ... over the samples, for axes i, j, ...
+  const auto sum_of_axes = [&moments](std::initializer_list<int> axes) {
+    std::array<int, 3> exponent{};
+    for (const int axis : axes) ++exponent[static_cast<std::size_t>(axis)];
+    return moment_of(moments, exponent[0], exponent[1], exponent[2]);
+  };
+  Eigen::Vector3d first;
+  Eigen::Matrix3d second;
+  Eigen::Vector3d third = Eigen::Vector3d::Zero();  // sum (u^T G u) u
+  const Eigen::Matrix3d G = L.transpose() * L;
+  for (int i = 0; i < 3; ++i) {
+    first(i) = sum_of_axes({i});
+    for (int j = 0; j < 3; ++j) {
+      second(i, j) = sum_of_axes({i, j});
+      for (int k = 0; k < 3; ++k) third(k) += G(i, j) * sum_of_axes({i, j, k});
+    }
+  }
+  SphereMoments out;
+  out.count = moments.count;
+  out.x = L * first;
+  const Eigen::Matrix3d xx = L * second * L.transpose();
+  out.xx = (xx + xx.transpose()) / 2;
+  out.r2 = out.xx.trace();
+  out.x_r2 = L * third;
+  return out;
+}
+
+}  // namespace
+
 std::optional<double> verify(const std::vector<Eigen::Vector3d>& samples, FitResult& r) {
   Eigen::Vector3d sum = Eigen::Vector3d::Zero();
   std::size_t used = 0;
@@ -837,7 +837,9 @@ std::optional<double> verify(const std::vector<Eigen::Vector3d>& samples, FitRes
   }
   const Eigen::Vector3d near =
       used > 0 ? Eigen::Vector3d(sum / static_cast<double>(used)) : Eigen::Vector3d::Zero();
-  return verify(SampleVector(samples), Inliers::of_mask(r.inlier), r, near);
+  return verified(verification_spheres(SampleVector(samples), Inliers::of_mask(r.inlier), r.K,
+                                       r.b, near),
+                  r);
 }
 
 // Step: what the verdict rules look at, from a verified result.
@@ -931,9 +933,15 @@ CandidateOutcome fit_model(const SamplePasses& samples, Model model, const FitOp
     replicate_failures = static_cast<int>(robust.fit->groups.size());
   }
   shape_of(r);
-  auto& gathered = robust.fit->verification;
-  const std::optional<double> planarity = verify(
-      samples, robust.fit->inliers, r, robust.fit->scaling.center, gathered ? &*gathered : nullptr);
+  // The verification's sums from the inliers' moment sums: one pass over the samples, not two.
+  const Scaling& scaling = robust.fit->scaling;
+  const MomentSums total = total_of(robust.fit->groups);
+  const std::optional<double> planarity = detail::verified(
+      detail::verification_of_sums(
+          samples, robust.fit->inliers, r.K, r.b, scaling.center,
+          detail::sphere_moments_of(total, scaling.scale * r.K),
+          detail::sphere_moments_of(total, scaling.scale * Eigen::Matrix3d::Identity())),
+      r);
   if (!planarity) {
     return refused(RefusalCode::numerical_failure, "the verification sphere fit failed");
   }

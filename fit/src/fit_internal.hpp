@@ -29,15 +29,9 @@ std::optional<ModelFit> fit_single_model(const std::vector<Eigen::Vector3d>& sam
 // field_radius are set.
 void shape_of(FitResult& r);
 
-class VerificationGather;
-
-// verification, uncalibrated and coverage of the selected samples under r.K, r.b; returns the
-// planarity (thinnest / widest spread of the calibrated samples), nullopt when the sphere fit
-// fails. `near` is a point near the selected samples' mean; `gathered`, when not null, has been
-// fed the selected samples already (the outlier round that confirmed them), under r.K, r.b.
-std::optional<double> verify(const SamplePasses& samples, const Inliers& selected, FitResult& r,
-                             const Eigen::Vector3d& near, VerificationGather* gathered = nullptr);
-// The same for the samples of r.inlier.
+// verification, uncalibrated and coverage of the samples of r.inlier under r.K, r.b; returns
+// the planarity (thinnest / widest spread of the calibrated samples), nullopt when the sphere
+// fit fails.
 std::optional<double> verify(const std::vector<Eigen::Vector3d>& samples, FitResult& r);
 
 // Geometric mean semi-axis of (m - b)^T A (m - b) = 1.

@@ -80,6 +80,27 @@ std::optional<VerificationSpheres> verification_spheres(const SamplePasses& samp
   return gather.finish(samples, selected);
 }
 
+std::optional<VerificationSpheres> verification_of_sums(const SamplePasses& samples,
+                                                        const Inliers& selected,
+                                                        const Eigen::Matrix3d& K,
+                                                        const Eigen::Vector3d& b,
+                                                        const Eigen::Vector3d& near,
+                                                        const SphereMoments& calibrated,
+                                                        const SphereMoments& raw) {
+  SphereSums<false> calibrated_fit(K, b, K * (near - b));
+  SphereSums<true> raw_fit(K, b, near);
+  if (!calibrated_fit.solve(calibrated) || !raw_fit.solve(raw)) return std::nullopt;
+  CoverageCount coverage;
+  selected.for_each_in(samples, [&](std::size_t, const Eigen::Vector3d& m) {
+    coverage.add(calibrated_fit.add_distance(m));
+    raw_fit.add_distance(m);
+  });
+  auto calibrated_result = calibrated_fit.result();
+  auto raw_result = raw_fit.result();
+  if (!calibrated_result || !raw_result) return std::nullopt;
+  return VerificationSpheres{*calibrated_result, *raw_result, coverage.result()};
+}
+
 Coverage coverage_of(const SamplePasses& samples, const Inliers& selected,
                      const Eigen::Vector3d& center, const Eigen::Matrix3d& K) {
   CoverageCount coverage;

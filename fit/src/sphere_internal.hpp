@@ -73,13 +73,23 @@ class CoverageCount {
   std::array<int, kCoverageBands> band_hits_{};
 };
 
+// The sums of x x^T, x, |x|^2 x and |x|^2 over samples x: the normal equations of the linear
+// sphere fit |x|^2 = 2 c.x + k, k = r^2 - |c|^2.
+struct SphereMoments {
+  double count = 0;
+  Eigen::Matrix3d xx = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d x = Eigen::Vector3d::Zero();
+  Eigen::Vector3d x_r2 = Eigen::Vector3d::Zero();
+  double r2 = 0;
+};
+
 // One sphere fit of p = K (m - b) in two passes: sums, then distances from the fitted centre.
 // The sums are taken about a fixed point `shift` near the mapped samples' mean instead of
 // about the mean itself, so they need no pass before them and can ride on another pass; the
 // algebraic sphere fit is the same about any point (|x - c|^2 = r^2 is linear in (c, k) with
 // rows (2x, 1) however x is shifted), and a point near the mean keeps the sums as well
-// conditioned as centred ones. kIdentity: the fit of the raw samples (K = I, b = 0) without
-// the product.
+// conditioned as centred ones. The sums may also come made (solve(SphereMoments)). kIdentity:
+// the fit of the raw samples (K = I, b = 0) without the product.
 template <bool kIdentity>
 class SphereSums {
  public:
@@ -94,8 +104,7 @@ class SphereSums {
     }
   }
 
-  // Sums of x x^T, x, |x|^2 x and |x|^2 with x = p - shift give the normal equations of the
-  // linear fit |x|^2 = 2 c.x + k, k = r^2 - |c|^2.
+  // Adds x = p - shift to the sums.
   [[gnu::always_inline]] void add(const Eigen::Vector3d& p) {
     const Eigen::Vector3d x = p - shift_;
     const double r2 = x.squaredNorm();
@@ -106,22 +115,35 @@ class SphereSums {
     ++used_;
   }
 
-  bool solve() {
-    if (used_ < 4) return false;
-    count_ = static_cast<double>(used_);
-    xx_ = xx_sum_.mirrored();
-    const double scale = std::sqrt(r2_sum_ / count_);
+  // The sums add() made.
+  SphereMoments moments() const {
+    SphereMoments m;
+    m.count = static_cast<double>(used_);
+    m.xx = xx_sum_.mirrored();
+    m.x = x_sum_;
+    m.x_r2 = x_r2_;
+    m.r2 = r2_sum_;
+    return m;
+  }
+
+  bool solve() { return solve(moments()); }
+
+  // Solves sums of x = p - shift, however they were made.
+  bool solve(const SphereMoments& m) {
+    moments_ = m;
+    if (!(m.count >= 4)) return false;
+    const double scale = std::sqrt(m.r2 / m.count);
     if (!(scale > 0) || !std::isfinite(scale)) return false;
     // Scale to O(1) so that the eigenvalue test below is scale-free.
     const double s1 = 1 / scale;
     const double s2 = s1 * s1;
     Eigen::Matrix4d normal;
-    normal.topLeftCorner<3, 3>() = 4 * xx_ * s2;
-    normal.topRightCorner<3, 1>() = 2 * x_sum_ * s1;
-    normal.bottomLeftCorner<1, 3>() = 2 * x_sum_.transpose() * s1;
-    normal(3, 3) = count_;
+    normal.topLeftCorner<3, 3>() = 4 * m.xx * s2;
+    normal.topRightCorner<3, 1>() = 2 * m.x * s1;
+    normal.bottomLeftCorner<1, 3>() = 2 * m.x.transpose() * s1;
+    normal(3, 3) = m.count;
     Eigen::Vector4d rhs;
-    rhs << 2 * x_r2_ * s2 * s1, r2_sum_ * s2;
+    rhs << 2 * m.x_r2 * s2 * s1, m.r2 * s2;
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> solver(normal);
     if (solver.info() != Eigen::Success) return false;
     // Samples on a plane or a line leave the sphere undetermined.
@@ -132,20 +154,25 @@ class SphereSums {
     return true;
   }
 
-  [[gnu::always_inline]] void add_distance(const Eigen::Vector3d& m) {
-    const double distance = (map(m) - center_).norm();
+  // The distance of the sample m (p = map(m)) from the centre solved, added to the sums of
+  // distances; returns p.
+  [[gnu::always_inline]] Eigen::Vector3d add_distance(const Eigen::Vector3d& m) {
+    const Eigen::Vector3d p = map(m);
+    const double distance = (p - center_).norm();
     distance_sum_ += distance;
     distance_sq_sum_ += distance * distance;
+    return p;
   }
 
   std::optional<SphereWithSpread> result() const {
     SphereWithSpread out;
+    const double count = moments_.count;
     out.sphere.center = center_;
-    out.sphere.radius = distance_sum_ / count_;
+    out.sphere.radius = distance_sum_ / count;
     out.sphere.radius_std =
-        std::sqrt(std::max(0.0, distance_sq_sum_ / count_ - out.sphere.radius * out.sphere.radius));
-    const Eigen::Vector3d mean = x_sum_ / count_;  // of x, about shift
-    out.covariance = xx_ / count_ - mean * mean.transpose();
+        std::sqrt(std::max(0.0, distance_sq_sum_ / count - out.sphere.radius * out.sphere.radius));
+    const Eigen::Vector3d mean = moments_.x / count;  // of x, about shift
+    out.covariance = moments_.xx / count - mean * mean.transpose();
     if (!out.sphere.center.allFinite() || !std::isfinite(out.sphere.radius) ||
         !std::isfinite(out.sphere.radius_std)) {
       return std::nullopt;
@@ -158,12 +185,11 @@ class SphereSums {
   Eigen::Vector3d b_;
   Eigen::Vector3d shift_;
   std::size_t used_ = 0;
-  double count_ = 0;
   ScatterSum xx_sum_;
-  Eigen::Matrix3d xx_ = Eigen::Matrix3d::Zero();
   Eigen::Vector3d x_sum_ = Eigen::Vector3d::Zero();
   Eigen::Vector3d x_r2_ = Eigen::Vector3d::Zero();
   double r2_sum_ = 0;
+  SphereMoments moments_;  // the ones solved
   Eigen::Vector3d center_ = Eigen::Vector3d::Zero();
   double distance_sum_ = 0;
   double distance_sq_sum_ = 0;
@@ -182,9 +208,8 @@ struct VerificationSpheres {
   Coverage coverage;
 };
 
-// The verification's sums, fed one selected sample at a time, in any pass that goes over them
-// (the outlier round that confirms the selection feeds them), then finished by one pass of
-// distances. `near` is a point near the raw samples' mean (the fit's scaling centre).
+// The verification's sums, fed one selected sample at a time, then finished by one pass of
+// distances. `near` is a point near the raw samples' mean.
 class VerificationGather {
  public:
   VerificationGather(const Eigen::Matrix3d& K, const Eigen::Vector3d& b,
@@ -215,6 +240,17 @@ std::optional<VerificationSpheres> verification_spheres(const SamplePasses& samp
                                                         const Eigen::Matrix3d& K,
                                                         const Eigen::Vector3d& b,
                                                         const Eigen::Vector3d& near);
+
+// The verification of selected samples whose sums are known, about `near`: of K (m - near)
+// (`calibrated`) and of m - near (`raw`), as the fit's moment sums give them. One pass, of
+// distances and coverage. nullopt when either sphere fit fails.
+std::optional<VerificationSpheres> verification_of_sums(const SamplePasses& samples,
+                                                        const Inliers& selected,
+                                                        const Eigen::Matrix3d& K,
+                                                        const Eigen::Vector3d& b,
+                                                        const Eigen::Vector3d& near,
+                                                        const SphereMoments& calibrated,
+                                                        const SphereMoments& raw);
 
 // compute_coverage over the selected samples.
 Coverage coverage_of(const SamplePasses& samples, const Inliers& selected,

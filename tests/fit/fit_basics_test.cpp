@@ -94,6 +94,44 @@ TEST(FitSphere, RefusesTooFewOrFlatSamples) {
   EXPECT_FALSE(fit_sphere(with_nan));
 }
 
+// The fit's verification and uncalibrated spheres and its coverage are those of its inliers,
+// fitted directly: the fit takes their sums from its own moment sums, not from the samples.
+TEST(FitVerification, IsTheSphereFitAndCoverageOfTheInliersThemselves) {
+  const Truth truth;
+  for (const Model model : {Model::offset, Model::diagonal, Model::full}) {
+    for (const double cap : {180.0, 60.0}) {
+      SCOPED_TRACE(std::string(to_string(model)) + ", cap " + std::to_string(cap));
+      std::vector<Eigen::Vector3d> samples =
+          generate_samples(truth, 20000, 2.0, 41, DirectionSpec{cap, {1, 2, 3}});
+      testing::add_outliers(samples, 0.02, 230, 42);
+      FitOptions options;
+      options.model = model;
+      const FitOutcome outcome = fit_calibration(samples, options);
+      ASSERT_TRUE(outcome.ok());
+      const FitResult& r = *outcome.result;
+      std::vector<Eigen::Vector3d> raw;
+      std::vector<Eigen::Vector3d> calibrated;
+      for (std::size_t i = 0; i < samples.size(); ++i) {
+        if (!r.inlier[i]) continue;
+        raw.push_back(samples[i]);
+        calibrated.push_back(r.K * (samples[i] - r.b));
+      }
+      ASSERT_LT(raw.size(), samples.size() - 100);  // some 400 outliers are not among them
+      for (const auto& [fitted, points] :
+           {std::pair{r.verification, calibrated}, std::pair{r.uncalibrated, raw}}) {
+        const auto direct = fit_sphere(points);
+        ASSERT_TRUE(direct);
+        EXPECT_LT((fitted.center - direct->center).norm(), 1e-9 * direct->radius);
+        EXPECT_NEAR(fitted.radius, direct->radius, 1e-9 * direct->radius);
+        EXPECT_NEAR(fitted.radius_std, direct->radius_std, 1e-6 * direct->radius_std);
+      }
+      const Coverage direct = compute_coverage(raw, r.b, r.K);
+      EXPECT_EQ(r.coverage.hit, direct.hit);
+      EXPECT_EQ(r.coverage.regions_hit, direct.regions_hit);
+    }
+  }
+}
+
 TEST(Strings, RoundTrip) {
   for (Model m : {Model::offset, Model::diagonal, Model::full, Model::automatic}) {
     EXPECT_EQ(parse_model(to_string(m)), m);
