@@ -8,7 +8,7 @@ add_library(magcal_fit STATIC
   src/sphere_coverage.cpp
   src/verdict.cpp
   src/verify_calibration.cpp
-  src/within_words.cpp)
+  src/kernels.cpp)
 target_include_directories(magcal_fit PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                       PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 # errno from sqrt/pow is never read; without it the compiler can inline sqrt in the O(N) loops.

@@ -50,8 +50,10 @@ struct MomentSums {
   double count = 0;
 
   // Adds the sample x with weight +1 (or removes it with weight -1). In the header beside its
-  // runs; GCC keeps it a call, and forcing it inline measured slower in bench_fit.
-  void add(const Eigen::Vector3d& x, double weight = 1.0) {
+  // runs; GCC keeps it a call, and forcing it inline measured slower in bench_fit where the
+  // sums stay in memory. A loop over many samples into sums of its own inlines add_here.
+  void add(const Eigen::Vector3d& x, double weight = 1.0) { add_here(x, weight); }
+  [[gnu::always_inline]] void add_here(const Eigen::Vector3d& x, double weight = 1.0) {
     std::array<double, 5> px{1, x.x(), 0, 0, 0};
     std::array<double, 5> py{1, x.y(), 0, 0, 0};
     std::array<double, 5> pz{weight, weight * x.z(), 0, 0, 0};

@@ -17,11 +17,11 @@
 
 #include "ellipsoid_als.hpp"
 #include "fit_internal.hpp"
+#include "kernels.hpp"
 #include "magcal/fit/fit.hpp"
 #include "scatter_sum.hpp"
 #include "sphere_internal.hpp"
 #include "verdict.hpp"
-#include "within_words.hpp"
 
 namespace magcal::fit {
 namespace {
@@ -82,11 +82,23 @@ constexpr double kNestedZ = 3.0;
 
 using detail::fixed;
 
-// x = (m - center) / scale: the moments of O(1) coordinates stay well conditioned.
+// x = (m - center) / scale: the moments of O(1) coordinates stay well conditioned. scale is a
+// power of two (scale_near), so the division is exact and the passes' product by its inverse
+// gives the same bits.
 struct Scaling {
   Eigen::Vector3d center = Eigen::Vector3d::Zero();
   double scale = 1;
 };
+
+// The power of two at or above the RMS distance `rms` and below twice it (the scaled
+// coordinates' RMS in [0.5, 1)); `rms` itself when it is no positive finite number, for the
+// range check to refuse.
+double scale_near(double rms) {
+  if (!(rms > 0) || !std::isfinite(rms)) return rms;
+  int exponent = 0;
+  std::frexp(rms, &exponent);
+  return std::ldexp(1.0, exponent);
+}
 
 // An ellipsoid (m - b)^T A (m - b) = 1 in input units.
 struct InputEllipsoid {
@@ -266,7 +278,7 @@ Scaling scaling_of(const SamplePasses& samples, const Kept& kept) {
   for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
     if (kept.kept.contains(i, m)) sum += (m - s.center).squaredNorm();
   });
-  s.scale = std::sqrt(sum / static_cast<double>(kept.count));
+  s.scale = scale_near(std::sqrt(sum / static_cast<double>(kept.count)));
   return s;
 }
 
@@ -297,7 +309,7 @@ std::pair<Kept, Scaling> start_of(const SamplePasses& samples, const Eigen::Vect
     });
   }
   if (outside == 0) {
-    s.scale = std::sqrt(sum / static_cast<double>(samples.size()));
+    s.scale = scale_near(std::sqrt(sum / static_cast<double>(samples.size())));
     return {all, s};
   }
   Kept near;
@@ -341,7 +353,17 @@ StartingMoments starting_moments(const SamplePasses& samples, const Kept& kept,
     if (covariance != nullptr) scatter.add(x);
     start.groups[walk.group_at(i)].add(x);
   };
-  kept.kept.for_each_in(samples, add);
+  if (const auto* held = samples.in_memory(); held != nullptr && kept.kept.selects_all()) {
+    for (std::size_t g = 0; g < start.groups.size(); ++g) {
+      const std::size_t begin = group_begin(g, n, start.groups.size());
+      const std::size_t end = group_begin(g + 1, n, start.groups.size());
+      detail::kernels().moment_run(start.groups[g], covariance != nullptr ? &scatter : nullptr,
+                                   held->data() + begin, end - begin, scaling.center,
+                                   scaling.scale);
+    }
+  } else {
+    kept.kept.for_each_in(samples, add);
+  }
   if (covariance != nullptr) *covariance = scatter.mirrored();
   return start;
 }
@@ -500,8 +522,8 @@ class OutlierRounds {
     for (std::size_t first = 0; first < words; first += kBlockWords) {
       const std::size_t last = std::min(words, first + kBlockWords);
       const std::size_t end = std::min(n, last * 64);
-      detail::within_words(residual_, data + first * 64, end - first * 64, limit,
-                           next_.data() + first);
+      detail::kernels().within_words(residual_, data + first * 64, end - first * 64, limit,
+                                     next_.data() + first);
       for (std::size_t word = first; word < last; ++word) {
         const std::uint64_t in = next_[word];
         p.kept += static_cast<std::size_t>(std::popcount(in));
@@ -652,8 +674,8 @@ RobustOutcome robust_fit(const SamplePasses& samples, Model model, const FitOpti
     out.refusal = first.refusal;
     return out;
   }
-  out.fit = RobustFit{fitted, rounds.groups(), rounds.selection(), rounds.selected_count(),
-                      scaling};
+  out.fit =
+      RobustFit{fitted, rounds.groups(), rounds.selection(), rounds.selected_count(), scaling};
   return out;
 }
 
@@ -837,9 +859,8 @@ std::optional<double> verify(const std::vector<Eigen::Vector3d>& samples, FitRes
   }
   const Eigen::Vector3d near =
       used > 0 ? Eigen::Vector3d(sum / static_cast<double>(used)) : Eigen::Vector3d::Zero();
-  return verified(verification_spheres(SampleVector(samples), Inliers::of_mask(r.inlier), r.K,
-                                       r.b, near),
-                  r);
+  return verified(
+      verification_spheres(SampleVector(samples), Inliers::of_mask(r.inlier), r.K, r.b, near), r);
 }
 
 // Step: what the verdict rules look at, from a verified result.

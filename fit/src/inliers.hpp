@@ -101,6 +101,8 @@ class Inliers {
     return false;
   }
 
+  bool selects_all() const { return kind_ == Kind::all; }
+
   // The mask, empty unless made from one.
   const std::vector<bool>& mask() const { return mask_; }
 

@@ -80,13 +80,10 @@ std::optional<VerificationSpheres> verification_spheres(const SamplePasses& samp
   return gather.finish(samples, selected);
 }
 
-std::optional<VerificationSpheres> verification_of_sums(const SamplePasses& samples,
-                                                        const Inliers& selected,
-                                                        const Eigen::Matrix3d& K,
-                                                        const Eigen::Vector3d& b,
-                                                        const Eigen::Vector3d& near,
-                                                        const SphereMoments& calibrated,
-                                                        const SphereMoments& raw) {
+std::optional<VerificationSpheres> verification_of_sums(
+    const SamplePasses& samples, const Inliers& selected, const Eigen::Matrix3d& K,
+    const Eigen::Vector3d& b, const Eigen::Vector3d& near, const SphereMoments& calibrated,
+    const SphereMoments& raw) {
   SphereSums<false> calibrated_fit(K, b, K * (near - b));
   SphereSums<true> raw_fit(K, b, near);
   if (!calibrated_fit.solve(calibrated) || !raw_fit.solve(raw)) return std::nullopt;

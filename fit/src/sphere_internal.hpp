@@ -244,13 +244,10 @@ std::optional<VerificationSpheres> verification_spheres(const SamplePasses& samp
 // The verification of selected samples whose sums are known, about `near`: of K (m - near)
 // (`calibrated`) and of m - near (`raw`), as the fit's moment sums give them. One pass, of
 // distances and coverage. nullopt when either sphere fit fails.
-std::optional<VerificationSpheres> verification_of_sums(const SamplePasses& samples,
-                                                        const Inliers& selected,
-                                                        const Eigen::Matrix3d& K,
-                                                        const Eigen::Vector3d& b,
-                                                        const Eigen::Vector3d& near,
-                                                        const SphereMoments& calibrated,
-                                                        const SphereMoments& raw);
+std::optional<VerificationSpheres> verification_of_sums(
+    const SamplePasses& samples, const Inliers& selected, const Eigen::Matrix3d& K,
+    const Eigen::Vector3d& b, const Eigen::Vector3d& near, const SphereMoments& calibrated,
+    const SphereMoments& raw);
 
 // compute_coverage over the selected samples.
 Coverage coverage_of(const SamplePasses& samples, const Inliers& selected,

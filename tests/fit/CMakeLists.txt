@@ -30,8 +30,8 @@ target_link_libraries(fit_model_choice_test PRIVATE magcal_fit GTest::gtest_main
 gtest_discover_tests(fit_model_choice_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600
   LABELS not_arm64)
 
-# The residual test's instruction-set versions, internal to magcal_fit: its src/ is included.
-add_executable(fit_within_words_test within_words_test.cpp)
-target_include_directories(fit_within_words_test PRIVATE ${PROJECT_SOURCE_DIR}/fit/src)
-target_link_libraries(fit_within_words_test PRIVATE magcal_fit GTest::gtest_main magcal_warnings)
-gtest_discover_tests(fit_within_words_test DISCOVERY_TIMEOUT 60)
+# The loops' instruction-set versions, internal to magcal_fit: its src/ is included.
+add_executable(fit_kernels_test kernels_test.cpp)
+target_include_directories(fit_kernels_test PRIVATE ${PROJECT_SOURCE_DIR}/fit/src)
+target_link_libraries(fit_kernels_test PRIVATE magcal_fit GTest::gtest_main magcal_warnings)
+gtest_discover_tests(fit_kernels_test DISCOVERY_TIMEOUT 60)

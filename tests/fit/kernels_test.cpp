@@ -1,6 +1,7 @@
-// The outlier rounds' residual test in every instruction-set version this processor runs: each
-// gives, bit for bit, the per-sample test (ResidualOf's operator() <= limit) that the passes over
-// samples read again use, so which version a machine picks never changes a fit.
+// The fit's loops over samples in memory, in every instruction-set version this processor runs:
+// each gives, bit for bit, what the same step gives one sample at a time (as the passes over
+// samples read again take them), so which version a machine picks never changes a fit.
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -8,16 +9,18 @@
 #include <string>
 #include <vector>
 
+#include <gtest/gtest.h>
 #include <Eigen/Cholesky>
 #include <Eigen/QR>
-#include <gtest/gtest.h>
 
-#include "within_words.hpp"
+#include "kernels.hpp"
 
 namespace {
 
+using magcal::fit::detail::kernel_versions;
+using magcal::fit::detail::MomentSums;
 using magcal::fit::detail::ResidualOf;
-using magcal::fit::detail::within_words_versions;
+using magcal::fit::detail::ScatterSum;
 
 // words[w] bit j: sample 64 w + j within the limit, one sample at a time.
 std::vector<std::uint64_t> one_at_a_time(const ResidualOf& residual,
@@ -71,7 +74,7 @@ std::vector<Eigen::Vector3d> samples_around(const Ellipsoid& e, std::size_t n,
   return m;
 }
 
-TEST(WithinWords, EveryVersionGivesTheBitsOfTheTestOneSampleAtATime) {
+TEST(Kernels, EveryResidualTestGivesTheBitsOfTheTestOneSampleAtATime) {
   std::mt19937_64 rng(20261225);
   int compared = 0;
   for (int trial = 0; trial < 50; ++trial) {
@@ -81,13 +84,13 @@ TEST(WithinWords, EveryVersionGivesTheBitsOfTheTestOneSampleAtATime) {
     const std::size_t n = 64 + static_cast<std::size_t>(trial) * 37 % 1000;
     const std::vector<Eigen::Vector3d> m = samples_around(e, n, rng);
     // The limit at a sample's own residual too: `<=` must hold there in every version.
-    for (const double limit : {0.0, 0.01, 0.05, residual(m[n / 2]), 1e308,
-                               std::numeric_limits<double>::infinity()}) {
+    for (const double limit :
+         {0.0, 0.01, 0.05, residual(m[n / 2]), 1e308, std::numeric_limits<double>::infinity()}) {
       const std::vector<std::uint64_t> expected = one_at_a_time(residual, m, limit);
-      for (const auto& version : within_words_versions()) {
+      for (const auto& version : kernel_versions()) {
         if (!version.supported) continue;
         std::vector<std::uint64_t> words(expected.size(), 0xA5A5A5A5A5A5A5A5);
-        version.run(residual, m.data(), m.size(), limit, words.data());
+        version.kernels.within_words(residual, m.data(), m.size(), limit, words.data());
         ASSERT_EQ(words, expected) << version.isa << ", trial " << trial << ", limit " << limit;
         ++compared;
       }
@@ -96,8 +99,51 @@ TEST(WithinWords, EveryVersionGivesTheBitsOfTheTestOneSampleAtATime) {
   EXPECT_GE(compared, 50 * 6);
 }
 
-TEST(WithinWords, TheBaselineIsAlwaysBuiltAndSupported) {
-  const auto versions = within_words_versions();
+TEST(Kernels, EveryMomentRunGivesTheSumsOfTheSamplesAddedOneAtATime) {
+  std::mt19937_64 rng(77);
+  int compared = 0;
+  for (int trial = 0; trial < 20; ++trial) {
+    const Ellipsoid e = random_ellipsoid(rng);
+    const std::size_t n = 1 + static_cast<std::size_t>(trial) * 53;
+    std::vector<Eigen::Vector3d> m = samples_around(e, std::max<std::size_t>(n, 100), rng);
+    m.resize(n);
+    for (Eigen::Vector3d& v : m) {
+      if (!v.allFinite() || v.cwiseAbs().maxCoeff() > 1e6) v = e.b;  // the fit's input is finite
+    }
+    const Eigen::Vector3d centre = e.b + Eigen::Vector3d(0.1, -0.2, 0.3);
+    const double scale = std::ldexp(1.0, trial % 5 - 2);  // a power of two, as the fit's is
+    // Sums that hold something already, as a group's do when its run comes in pieces.
+    MomentSums before;
+    before.add(Eigen::Vector3d(0.5, 0.25, -1));
+    ScatterSum scatter_before;
+    scatter_before.add(Eigen::Vector3d(0.5, 0.25, -1));
+    MomentSums expected = before;
+    ScatterSum expected_scatter = scatter_before;
+    for (const Eigen::Vector3d& v : m) {
+      const Eigen::Vector3d x = (v - centre) / scale;
+      expected.add(x);
+      expected_scatter.add(x);
+    }
+    for (const auto& version : kernel_versions()) {
+      if (!version.supported) continue;
+      SCOPED_TRACE(std::string(version.isa) + ", trial " + std::to_string(trial));
+      MomentSums sums = before;
+      ScatterSum scatter = scatter_before;
+      version.kernels.moment_run(sums, &scatter, m.data(), m.size(), centre, scale);
+      EXPECT_EQ(sums.sum, expected.sum);
+      EXPECT_EQ(sums.count, expected.count);
+      EXPECT_EQ(scatter.mirrored(), expected_scatter.mirrored());
+      MomentSums alone = before;
+      version.kernels.moment_run(alone, nullptr, m.data(), m.size(), centre, scale);
+      EXPECT_EQ(alone.sum, expected.sum);
+      ++compared;
+    }
+  }
+  EXPECT_GE(compared, 20);
+}
+
+TEST(Kernels, TheBaselineIsAlwaysBuiltAndSupported) {
+  const auto versions = kernel_versions();
   ASSERT_FALSE(versions.empty());
   EXPECT_EQ(std::string(versions.front().isa), "baseline");
   EXPECT_TRUE(versions.front().supported);
