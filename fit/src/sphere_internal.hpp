@@ -39,11 +39,12 @@ inline int sector_of(const Eigen::Vector3d& direction) {
 }
 
 // Regions hit so far, by region_of_direction's rule. A direction in a band whose sectors are
-// all hit changes nothing, so its longitude (an atan2, the costliest part) is not computed:
-// on a full sphere that is nearly every sample.
+// all hit changes nothing, so its longitude (an atan2, the costliest part) is not computed, and
+// once every region is hit nothing is: on a full sphere that is nearly every sample.
 class CoverageCount {
  public:
   [[gnu::always_inline]] void add(const Eigen::Vector3d& direction) {
+    if (regions_hit_ == kCoverageRegions) return;
     const double length = direction.norm();
     if (!(length > 0) || !std::isfinite(length)) return;
     const int band = band_of(direction.z() / length);
@@ -53,6 +54,7 @@ class CoverageCount {
     if (!hit_[region]) {
       hit_[region] = true;
       ++hits;
+      ++regions_hit_;
     }
   }
 
@@ -71,6 +73,7 @@ class CoverageCount {
  private:
   std::array<bool, kCoverageRegions> hit_{};
   std::array<int, kCoverageBands> band_hits_{};
+  int regions_hit_ = 0;
 };
 
 // The sums of x x^T, x, |x|^2 x and |x|^2 over samples x: the normal equations of the linear
