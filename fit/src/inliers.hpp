@@ -35,7 +35,8 @@ class ResidualOf {
 
   // Bit j set when operator()(m[j]) <= limit, for count <= 64 samples. The residuals are made
   // in a loop of their own, apart from the test and the bits, which the compiler vectorises:
-  // the same operations in the same order, two samples at a time.
+  // the same operations in the same order, two samples at a time (more in kernels.cpp's wider
+  // versions).
   [[gnu::always_inline]] std::uint64_t within_bits(const Eigen::Vector3d* m, std::size_t count,
                                                    double limit) const {
     double r[64];
