@@ -189,17 +189,13 @@ void reload(const std::vector<std::string>& args, const Options& started, Option
               (token ? "; token re-read" : ""));
 }
 
-// Whether the state dir may be used: a second daemon must not rewrite the first one's live
-// session, so a dir another process or user holds is refused (and logged).
+// Whether the state dir may be used: only while this daemon holds its lock. A second daemon
+// must not rewrite the first one's live session, and one that runs unlocked would write beside
+// another (or under one that takes the lock later), so every other outcome is refused (logged).
 bool state_dir_usable(const StateDirGuard& guard) {
-  if (guard.outcome() == StateDirGuard::Outcome::in_use ||
-      guard.outcome() == StateDirGuard::Outcome::refused) {
-    log::error(guard.message());
-    return false;
-  }
-  if (guard.outcome() == StateDirGuard::Outcome::unavailable)
-    log::warning("state dir not locked: " + guard.message());
-  return true;
+  if (guard.outcome() == StateDirGuard::Outcome::locked) return true;
+  log::error(guard.message());
+  return false;
 }
 
 // The device as the options name it; start_simulator() points it at the simulator's pty.

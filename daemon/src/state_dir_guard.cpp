@@ -33,16 +33,32 @@ std::string foreign_writer(const struct stat& info) {
   return {};
 }
 
+// What to run so that `state_dir` (as `info` found it) is this user's alone.
+std::string ownership_fix(const struct stat& info, const std::filesystem::path& state_dir) {
+  const uid_t self = ::geteuid();
+  if (info.st_uid != self && info.st_uid != 0)
+    return "give it to this user: chown -R " + std::to_string(self) + ":" +
+           std::to_string(::getegid()) + " " + state_dir.string();
+  return "take the other users' write access away: chmod o-w " + state_dir.string();
+}
+
 }  // namespace
 
 StateDirGuard::StateDirGuard(const std::filesystem::path& state_dir) {
+  // Unlocked, a second magcald could share the dir (the same ids, one samples.csv for two
+  // streams), or take the lock later and take this one's live session for a dead one's.
+  const std::string fix = "; without its lock a second magcald could write into it too. Make " +
+                          state_dir.string() + " a directory this user (uid " +
+                          std::to_string(::geteuid()) + ") can open and write, or name another " +
+                          "with --state-dir";
   if (auto error = storage::make_directory({state_dir, ""})) {
-    message_ = *error;
+    message_ = "refusing state dir " + state_dir.string() + ": " + *error + fix;
     return;
   }
   const int dir_fd = ::open(state_dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (dir_fd < 0) {
-    message_ = "cannot open " + state_dir.string() + ": " + std::strerror(errno);
+    message_ = "refusing state dir " + state_dir.string() +
+               ": cannot open it: " + std::strerror(errno) + fix;
     return;
   }
   struct stat info {};
@@ -54,7 +70,7 @@ StateDirGuard::StateDirGuard(const std::filesystem::path& state_dir) {
   if (const std::string why = foreign_writer(info); !why.empty()) {
     outcome_ = Outcome::refused;
     message_ = "refusing state dir " + state_dir.string() + ": " + why +
-               "; another user could plant files in it";
+               "; another user could plant files in it; " + ownership_fix(info, state_dir);
     ::close(dir_fd);
     return;
   }
@@ -74,7 +90,11 @@ StateDirGuard::StateDirGuard(const std::filesystem::path& state_dir) {
       outcome_ = Outcome::refused;
       message_ = not_regular;
     } else {
-      message_ = "cannot open " + lock_path + ": " + std::strerror(open_error);
+      message_ = "refusing state dir " + state_dir.string() + ": cannot open " + lock_path + ": " +
+                 std::strerror(open_error) +
+                 ", so it cannot lock the dir against a second magcald; remove it (magcald "
+                 "makes it anew) or make it readable by this user (uid " +
+                 std::to_string(::geteuid()) + ")";
     }
     ::close(dir_fd);
     return;
@@ -100,7 +120,8 @@ StateDirGuard::StateDirGuard(const std::filesystem::path& state_dir) {
                  (holder.empty() ? std::string() : " (pid " + holder + ")") + "; " + lock_path +
                  " is locked";
     } else {
-      message_ = "cannot lock " + lock_path + ": " + std::strerror(lock_error);
+      message_ = "refusing state dir " + state_dir.string() + ": cannot lock " + lock_path + ": " +
+                 std::strerror(lock_error) + ", so a second magcald could not be kept out";
     }
     ::close(fd_);
     fd_ = -1;

@@ -13,7 +13,7 @@ class StateDirGuard {
  public:
   enum class Outcome {
     locked,       // ours for the process lifetime
-    unavailable,  // the dir cannot be opened or written (collection runs in memory): no lock
+    unavailable,  // the dir cannot be made or opened, or its lock opened or flock'd: no lock
     refused,      // another user controls the dir, or its lock is not a regular file
     in_use,       // another process holds the lock
   };
@@ -25,7 +25,8 @@ class StateDirGuard {
   StateDirGuard& operator=(const StateDirGuard&) = delete;
 
   Outcome outcome() const { return outcome_; }
-  // Why, for every outcome but `locked` (names the holder's pid when it wrote one).
+  // Why, for every outcome but `locked` (names the holder's pid when it wrote one), and for
+  // `unavailable` and `refused` what to fix. No outcome but `locked` may use the dir.
   const std::string& message() const { return message_; }
 
  private:

@@ -177,6 +177,9 @@ TEST(StateDirOwnership, StateDirOwnedByAnotherUserIsRefused) {
   const Refusal refusal = run_to_exit(state);
   EXPECT_EQ(refusal.exit_code, 1) << refusal.log;
   EXPECT_NE(refusal.log.find("owned by uid 65534"), std::string::npos) << refusal.log;
+  EXPECT_NE(refusal.log.find("give it to this user: chown -R 0:0 " + state.string()),
+            std::string::npos)
+      << refusal.log;
   EXPECT_FALSE(fs::exists(state / "sessions"));
 }
 

@@ -621,36 +621,43 @@ TEST_F(StorageFaults, SessionDirDeletedMidCollectionIsRewrittenAndSurvivesAResta
 }
 
 // Not a mount: the state dir's path is a regular file, so nothing under it can be made
-// (ENOTDIR) from the start, even for root. Collection and fits go on in memory and both /status
-// and /metrics say the storage is not ok.
-TEST_F(StorageFaults, UnwritableStateDirIsReportedAndCollectionGoesOnInMemory) {
+// (ENOTDIR), even for root, and no lock can be held: refused, exit 1, saying what to fix.
+TEST_F(StorageFaults, AStateDirThatIsARegularFileIsRefused) {
   write_text(state, "a file where the state dir should be\n");
-  start_daemon();
-  const json storage = daemon->status()["storage"];
-  EXPECT_EQ(storage["ok"], false);
-  EXPECT_TRUE(storage["error"].is_string());
-  ASSERT_EQ(daemon->post("/start").status, 201);
-  Bridge bridge(73);
-  bridge.send(pty, 400);
-  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 400; }, 10s));
-  EXPECT_EQ(daemon->post("/stop").status, 200);
-  EXPECT_EQ(daemon->post("/fit").status, 200);
-  EXPECT_EQ(daemon->status()["storage"]["ok"], false);
-  EXPECT_NE(daemon->get("/metrics").body.find("magcal_storage_ok 0"), std::string::npos);
-  EXPECT_TRUE(daemon->running());
+  DaemonConfig config;
+  config.args = {"--device", pty.slave_path()};
+  config.state_dir = state;
+  DaemonProcess refused(config);
+  refused.start();
+  const auto status = refused.wait_exit(10s);
+  ASSERT_TRUE(status && WIFEXITED(*status)) << refused.log_text();
+  EXPECT_EQ(WEXITSTATUS(*status), 1) << refused.log_text();
+  EXPECT_NE(refused.log_text().find("refusing state dir " + state.string() + ": "),
+            std::string::npos)
+      << refused.log_text();
+  EXPECT_NE(refused.log_text().find("without its lock a second magcald could write into it"),
+            std::string::npos)
+      << refused.log_text();
+  EXPECT_EQ(read_text(state), "a file where the state dir should be\n");
 }
 
-// mkdir on a dangling link says "File exists": the message names the link and its target.
+// mkdir on a dangling link says "File exists": the refusal names the link and its target.
 TEST_F(StorageFaults, AStateDirThatIsADanglingLinkIsNamedWithItsTarget) {
   const fs::path target = dir.path() / "nonexistent";
   fs::create_symlink(target, state);
-  start_daemon();
-  const std::string expected = "cannot create directory " + state.string() + ": " + state.string() +
-                               " is a symbolic link to " + target.string() +
+  DaemonConfig config;
+  config.args = {"--device", pty.slave_path()};
+  config.state_dir = state;
+  DaemonProcess refused(config);
+  refused.start();
+  const auto status = refused.wait_exit(10s);
+  ASSERT_TRUE(status && WIFEXITED(*status)) << refused.log_text();
+  EXPECT_EQ(WEXITSTATUS(*status), 1) << refused.log_text();
+  const std::string expected = "refusing state dir " + state.string() +
+                               ": cannot create directory " + state.string() + ": " +
+                               state.string() + " is a symbolic link to " + target.string() +
                                ", which does not exist";
-  EXPECT_EQ(daemon->status()["storage"]["error"], expected);
-  EXPECT_NE(daemon->log_text().find("state dir not locked: " + expected), std::string::npos)
-      << daemon->log_text();
+  EXPECT_NE(refused.log_text().find(expected), std::string::npos) << refused.log_text();
   EXPECT_FALSE(fs::exists(target)) << "the link is reported, not followed and created";
 }
 

@@ -3,7 +3,8 @@
 //   setpriv --reuid=65534 --regid=65534 --clear-groups
 // and each test fails at once when it finds itself running as root.
 // Expected: storage.ok = false with the kernel's reason, collection goes on in memory, no exit;
-// when access returns everything collected meanwhile is written.
+// when access returns everything collected meanwhile is written. A dir or lock it cannot open
+// at start is refused: it never runs without the lock.
 #include <sys/stat.h>
 
 #include "fault_support.hpp"
@@ -13,6 +14,25 @@ namespace {
 
 void set_mode(const fs::path& path, mode_t mode) {
   ASSERT_EQ(::chmod(path.c_str(), mode), 0) << path << ": " << std::strerror(errno);
+}
+
+// Starts magcald on `state` and waits for it to exit: its exit code (-1 if it did not exit in
+// 10 s) and its log.
+struct Refusal {
+  int exit_code = -1;
+  std::string log;
+};
+Refusal run_to_exit(const fs::path& state) {
+  DaemonConfig config;
+  config.args = {"--device", "/nonexistent/magcal-test-device"};
+  config.state_dir = state;
+  DaemonProcess daemon(config);
+  daemon.start();
+  const auto status = daemon.wait_exit(10s);
+  Refusal refusal;
+  if (status && WIFEXITED(*status)) refusal.exit_code = WEXITSTATUS(*status);
+  refusal.log = daemon.log_text();
+  return refusal;
 }
 
 json wait_storage(const DaemonProcess& daemon, bool ok) {
@@ -75,30 +95,46 @@ TEST(UnprivilegedStateDir, TurningUnreadableWhileCollectingIsReportedAndRecovere
   expect_clean_exit(*daemon);
 }
 
-TEST(UnprivilegedStateDir, ModeZeroAtStartCollectsInMemoryAndSaysWhy) {
+// Unlocked, it would write into the dir once it opened again, beside a daemon that took the
+// lock meanwhile (and that one would recover its live session as a dead one's): refused.
+TEST(UnprivilegedStateDir, ModeZeroAtStartIsRefusedSayingWhatToFix) {
   ASSERT_NE(::geteuid(), 0u) << "run as an unprivileged user: root ignores the mode bits";
   TempDir dir("magcal-mode0");
   const fs::path state = dir.path() / "state";
   fs::create_directory(state);
   set_mode(state, 0);
-  PtyPair pty;
-  auto daemon = daemon_on(pty.slave_path(), {}, state);
-  const json at_start = daemon->status()["storage"];
-  EXPECT_EQ(at_start["ok"], false) << at_start.dump();
-  const auto started = daemon->post("/start");
-  ASSERT_EQ(started.status, 201) << started.body << "\n" << daemon->log_text();
-  Bridge bridge(6);
-  bridge.send(pty, 250);
-  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 250; }, 10s));
-  const json storage = daemon->status()["storage"];
-  EXPECT_EQ(storage["ok"], false);
-  EXPECT_NE(storage["error"].get<std::string>().find("Permission denied"), std::string::npos)
-      << storage.dump();
-  EXPECT_EQ(daemon->post("/stop").status, 200);
-  EXPECT_EQ(daemon->post("/fit").status, 200);
-  EXPECT_TRUE(daemon->running());
+  const Refusal refusal = run_to_exit(state);
   set_mode(state, 0700);  // so TempDir can remove it
-  expect_clean_exit(*daemon);
+  EXPECT_EQ(refusal.exit_code, 1) << refusal.log;
+  EXPECT_NE(refusal.log.find("refusing state dir " + state.string() +
+                             ": cannot open it: Permission denied"),
+            std::string::npos)
+      << refusal.log;
+  EXPECT_NE(refusal.log.find("a directory this user (uid 65534) can open and write"),
+            std::string::npos)
+      << refusal.log;
+  EXPECT_FALSE(fs::exists(state / "sessions"));
+}
+
+// A lock it may not open keeps no second daemon out: two of them would share one dir.
+TEST(UnprivilegedStateDir, ALockItCannotOpenIsRefusedAndNothingIsWritten) {
+  ASSERT_NE(::geteuid(), 0u) << "run as an unprivileged user: root ignores the mode bits";
+  TempDir dir("magcal-lock0");
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  const fs::path lock = state / "magcald.lock";
+  write_text(lock, "");
+  set_mode(lock, 0);
+  for (int run = 0; run < 2; ++run) {
+    const Refusal refusal = run_to_exit(state);
+    EXPECT_EQ(refusal.exit_code, 1) << refusal.log;
+    EXPECT_NE(refusal.log.find("cannot open " + lock.string() +
+                               ": Permission denied, so it "
+                               "cannot lock the dir against a second magcald; remove it"),
+              std::string::npos)
+        << refusal.log;
+  }
+  EXPECT_FALSE(fs::exists(state / "sessions"));
 }
 
 // A state file the daemon may not read is a permission problem, not damage: it stays where it
