@@ -106,8 +106,8 @@ TEST(UnprivilegedStateDir, ModeZeroAtStartIsRefusedSayingWhatToFix) {
   const Refusal refusal = run_to_exit(state);
   set_mode(state, 0700);  // so TempDir can remove it
   EXPECT_EQ(refusal.exit_code, 1) << refusal.log;
-  EXPECT_NE(refusal.log.find("refusing state dir " + state.string() +
-                             ": cannot open it: Permission denied"),
+  EXPECT_NE(refusal.log.find("refusing state dir " + state.string() + ": cannot open directory " +
+                             state.string() + ": Permission denied"),
             std::string::npos)
       << refusal.log;
   EXPECT_NE(refusal.log.find("a directory this user (uid 65534) can open and write"),
