@@ -133,11 +133,14 @@ std::optional<StopReason> Session::tick(Clock::time_point now) {
   return std::nullopt;
 }
 
+Session::SystemClock::time_point Session::on_start_timeline(Clock::time_point now) const {
+  return started_at + std::chrono::duration_cast<SystemClock::duration>(now - started_steady);
+}
+
 void Session::arrived(Clock::time_point now) {
   // The steady clock's arrival on the system clock, from the start's pair of readings: a clock
   // step while collecting does not bend the rate.
-  const SystemClock::time_point at =
-      started_at + std::chrono::duration_cast<SystemClock::duration>(now - started_steady);
+  const SystemClock::time_point at = on_start_timeline(now);
   if (!first_sample_at) first_sample_at = at;
   last_sample_at = std::max(at, *first_sample_at);
   update_rate();
@@ -150,9 +153,10 @@ void Session::update_rate() {
   if (span > 0) rate_hz = static_cast<double>(sample_count - 1) / span;
 }
 
-void Session::stop(StopReason reason, SystemClock::time_point when, Clock::time_point) {
+void Session::stop(StopReason reason, Clock::time_point now) {
   collecting = false;
-  stopped_at = when;
+  stopped_at = on_start_timeline(now);
+  if (last_sample_at && *stopped_at < *last_sample_at) stopped_at = last_sample_at;
   stop_reason = reason;
   refresh_coverage();
 }

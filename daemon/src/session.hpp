@@ -73,8 +73,9 @@ inline std::optional<SessionState> parse_session_state(std::string_view text) {
   return parse_name(kSessionStateNames, text);
 }
 
-// A session id, "YYYYMMDD-HHMMSS-N": its UTC start time to the second, then a counter that only
-// keeps ids unique (it says nothing about order).
+// A session id, "YYYYMMDD-HHMMSS-N": its UTC start time to the second, then a counter each start
+// takes above every earlier one's. The counter orders sessions; the time does not (the wall
+// clock may be stepped back between two starts).
 struct SessionId {
   std::uint64_t number = 0;
   std::chrono::system_clock::time_point started;
@@ -159,8 +160,10 @@ class Session {
   // Every ~0.5 s while collecting: the duration and coverage limits and the coverage.
   // Returns why the session must stop now (duration or coverage), if it must.
   std::optional<StopReason> tick(Clock::time_point now);
-  // Collecting → stopped with `reason`; the final coverage.
-  void stop(StopReason reason, SystemClock::time_point when, Clock::time_point now);
+  // Collecting → stopped with `reason` at `now` (steady); the final coverage. stopped_at is
+  // started_at plus the steady time since the start, as the samples' times are: a wall clock
+  // stepped meanwhile never puts it before started_at or before the last sample.
+  void stop(StopReason reason, Clock::time_point now);
   // The estimate: classifies new samples by region (fit::coverage_region) with K = I around a
   // sphere fit's centre (refitted as the session grows). Nothing once a fit's coverage is the
   // session's: the session shows that fit's figure, not one of its own beside it.
@@ -186,7 +189,7 @@ class Session {
   static SessionFromJson from_json(const nlohmann::json& saved);
 
   std::string id;            // "YYYYMMDD-HHMMSS-N"
-  std::uint64_t number = 0;  // N: keeps ids unique, says nothing about order
+  std::uint64_t number = 0;  // N: orders the sessions (SessionId)
   std::optional<std::string> label;
   bool collecting = false;
   SystemClock::time_point started_at;
@@ -240,6 +243,8 @@ class Session {
 
  private:
   bool duration_reached(Clock::time_point now) const;
+  // `now` (steady) as a wall time: started_at plus the steady time since the start.
+  SystemClock::time_point on_start_timeline(Clock::time_point now) const;
   // Samples arrived at `now` (steady): the latest arrival, the first too if it is the first.
   void arrived(Clock::time_point now);
 };

@@ -222,7 +222,7 @@ void SessionStore::record_sync_job_locked(Stored& s, const SyncJob& job,
 }
 
 void SessionStore::stop_locked(Stored& s, StopReason reason) {
-  s.stop(reason, SystemClock::now(), Clock::now());
+  s.stop(reason, Clock::now());
   s.close_log = true;  // sync() closes samples.csv once the rest is written
   changed_locked(s);
   log::info("session " + s.id + " stopped (" + to_string(reason) + "), " +

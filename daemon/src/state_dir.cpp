@@ -449,10 +449,12 @@ StateDir::Loaded StateDir::load() const {
   // In name order, not the listing's: /status says the same at every start.
   std::sort(loaded.skipped.begin(), loaded.skipped.end(),
             [](const auto& a, const auto& b) { return a.name < b.name; });
-  // Oldest first by the recorded start (the id's counter breaks ties within one second).
+  // Oldest first by the id's counter, which each start takes above every one before it: the
+  // wall clock may have been stepped back between two starts, so their recorded times may not
+  // say which came first. The start time only breaks a tie (hand-made directories).
   std::sort(loaded.sessions.begin(), loaded.sessions.end(), [](const auto& a, const auto& b) {
-    return std::tie(a.session.started_at, a.session.number) <
-           std::tie(b.session.started_at, b.session.number);
+    return std::tie(a.session.number, a.session.started_at, a.session.id) <
+           std::tie(b.session.number, b.session.started_at, b.session.id);
   });
   for (std::size_t index = 0; index < loaded.sessions.size(); ++index) {
     const bool newest = index + 1 == loaded.sessions.size();

@@ -75,7 +75,7 @@ class StateDir {
       // Its verification.json had no result_seq: load() numbered it; write that back.
       bool verification_numbered = false;
     };
-    std::vector<Entry> sessions;  // oldest first by recorded start; only the newest has samples
+    std::vector<Entry> sessions;  // oldest first by id counter; only the newest has samples
     std::optional<LatestResult> latest;
     std::uint64_t result_seq = 0;           // the highest result_seq of any file
     std::uint64_t next_session_number = 1;  // above every session id's counter

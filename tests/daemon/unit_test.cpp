@@ -1554,7 +1554,7 @@ TEST(Session, LimitsCoverageAndRateWithoutAnyFile) {
             StopReason::max_samples);
   EXPECT_EQ(session.sample_count, 1000u);
   EXPECT_EQ(seen, 1000u);
-  session.stop(StopReason::max_samples, Session::SystemClock::now(), t0 + std::chrono::seconds(2));
+  session.stop(StopReason::max_samples, t0 + std::chrono::seconds(2));
   const auto json = session.to_json();
   EXPECT_EQ(json["state"], "stopped");
   EXPECT_EQ(json["stop_reason"], "max_samples");

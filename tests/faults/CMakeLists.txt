@@ -18,8 +18,15 @@ endfunction()
 # A few seconds each.
 magcal_fault_test(magcal_fault_tests
   device_faults_test.cpp corrupt_state_test.cpp storage_faults_test.cpp
-  hostile_state_test.cpp harness_children_test.cpp older_samples_test.cpp)
+  hostile_state_test.cpp harness_children_test.cpp older_samples_test.cpp
+  state_order_test.cpp)
 gtest_discover_tests(magcal_fault_tests DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
+# Steps a daemon's wall clock (state_order_test.cpp): LD_PRELOAD'd into magcald.
+add_library(magcal_clock_shim MODULE clock_shim.c)
+target_link_libraries(magcal_clock_shim PRIVATE ${CMAKE_DL_LIBS})
+add_dependencies(magcal_fault_tests magcal_clock_shim)
+target_compile_definitions(magcal_fault_tests PRIVATE
+  MAGCAL_CLOCK_SHIM="$<TARGET_FILE:magcal_clock_shim>")
 # The child test process HarnessChildren.DieWithAKilledTestProcess kills; not a ctest test.
 add_executable(magcal_harness_child harness_child.cpp)
 target_link_libraries(magcal_harness_child PRIVATE magcal_test_support magcal_sim
