@@ -228,6 +228,7 @@ Reply DaemonService::fit_snapshot(const report::FitRequest& request, fit::FitOpt
   const std::uint64_t seq =
       store_.store_result(snapshot.session_id, result, fit::to_string(outcome.result->verdict));
   if (seq != 0) hand_to_hook(result, "fit", seq);
+  note_not_saved(result, snapshot.session_id);
   return json_reply(200, std::move(result));
 }
 
@@ -253,6 +254,13 @@ std::optional<Reply> DaemonService::request_acceptance(const json& body,
     return api_error(400, ApiError::bad_request, error.what());
   }
   return std::nullopt;
+}
+
+void DaemonService::note_not_saved(json& reply, const std::string& session_id) {
+  if (!store_.folder_removed(session_id)) return;
+  reply["not_saved"] = "the directory of session " + session_id +
+                       " was removed from the state dir, which deletes the session: this is "
+                       "kept in memory only, until magcald restarts";
 }
 
 void DaemonService::hand_to_hook(const json& document, const char* kind, std::uint64_t result_seq) {
@@ -318,6 +326,7 @@ Reply DaemonService::verify(const json& body) {
   }
   const std::uint64_t seq = store_.store_verification(snapshot->session_id, verification);
   if (seq != 0) hand_to_hook(verification, "verification", seq);
+  note_not_saved(verification, snapshot->session_id);
   return json_reply(200, std::move(verification));
 }
 

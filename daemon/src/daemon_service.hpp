@@ -109,6 +109,9 @@ class DaemonService final : public web::Service {
   // Hands a stored fit or verification (`document`, as the reply gives it) to the hook, with
   // its kind and result_seq, as on-result/<result_seq>.json.
   void hand_to_hook(const nlohmann::json& document, const char* kind, std::uint64_t result_seq);
+  // A reply's "not_saved": why a fit or verification of `session_id` is kept in memory only
+  // (its directory was removed), so a client does not take it for stored.
+  void note_not_saved(nlohmann::json& reply, const std::string& session_id);
   // session_id, label and the session's bridge, into a result or verification JSON.
   void add_session_identity(nlohmann::json& out, const std::string& session_id);
 

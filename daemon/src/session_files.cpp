@@ -1,10 +1,14 @@
 #include "session_files.hpp"
 
 #include <algorithm>
+#include <filesystem>
+#include <system_error>
 
 #include "log.hpp"
 
 namespace magcal::daemon {
+
+namespace fs = std::filesystem;
 
 namespace {
 
@@ -39,10 +43,23 @@ void rewrite_samples(const StateDir& state_dir, const SyncJob& job, SessionFiles
 
 }  // namespace
 
+bool session_directory_removed(const StateDir& state_dir, const std::string& id) {
+  std::error_code error;
+  return fs::symlink_status(state_dir.session_directory(id).full(), error).type() ==
+         fs::file_type::not_found;
+}
+
 SyncOutcome write_session_files(const StateDir& state_dir, const SyncJob& job, SessionFiles& f,
                                 const std::function<void()>& session_saved) {
   const std::string& id = job.session_id;
   SyncOutcome outcome;
+  // Made again, it would bring a deleted session back at the next start, without its samples.
+  if (!job.make_directory && (job.session_file || job.rewrite) &&
+      session_directory_removed(state_dir, id)) {
+    outcome.folder_removed = true;
+    outcome.written = job.bytes.size();  // there is no file for them
+    return outcome;
+  }
   bool directory_ok = true;
   if (job.session_file || job.rewrite) {
     if (auto error = storage::make_directory(state_dir.session_directory(id))) {

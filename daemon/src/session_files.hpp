@@ -40,6 +40,10 @@ struct SyncJob {
   bool relabel = false;  // ... or its header names a unit the session no longer has
   std::string bytes;     // sample lines to append
   bool close = false;    // close samples.csv once all is written
+  // The directory may be made: the session's session.json has not reached the disk yet, or
+  // its samples file is open (a directory removed under a collecting session is made anew).
+  // Else a missing directory is a session removed by hand: nothing of it is written again.
+  bool make_directory = true;
 };
 
 // How a job's writing went.
@@ -53,7 +57,11 @@ struct SyncOutcome {
   bool deleted_found = false;
   std::vector<std::string> errors;     // storage failures, for /status and the log
   std::vector<std::string> rewritten;  // samples files rewritten after a deletion
+  bool folder_removed = false;         // its directory is gone and may not be made: nothing written
 };
+
+// Whether session `id`'s directory is gone (removed by hand), not just unreadable.
+bool session_directory_removed(const StateDir& state_dir, const std::string& id);
 
 // Writes `job` into `state_dir`: its directory, session.json, then samples.csv (opened,
 // rewritten or appended to) through `files`, the session's. `session_saved` runs as soon as

@@ -59,6 +59,10 @@ struct SessionStore::Stored : Session {
   std::string unwritten_why;
   // The error (code, message) of the last fit refused since its last stored one.
   std::optional<std::pair<std::string, std::string>> refused_fit;
+  // Its directory was removed by hand once its files were closed: it is deleted, so nothing of
+  // it is written again (a write would make the directory anew); served from memory until
+  // the restart.
+  bool folder_removed = false;
   // Under write_mutex_: the writer's side, samples.csv's fd, whose bytes are `pending`.
   SessionFiles files;
 };
@@ -158,6 +162,10 @@ bool SessionStore::sync_pass() {
 }
 
 std::optional<SyncJob> SessionStore::take_sync_job_locked(Stored& s) {
+  if (s.folder_removed) {
+    s.pending.clear();
+    return std::nullopt;
+  }
   SyncJob job;
   job.session_id = s.id;
   job.samples_header = storage::samples_header(s.units);
@@ -193,12 +201,17 @@ std::optional<SyncJob> SessionStore::take_sync_job_locked(Stored& s) {
   if (!s.files.log_broken) job.bytes = std::move(s.pending);
   s.pending.clear();
   job.close = s.close_log;
+  job.make_directory = !s.session_on_disk || s.files.log.is_open() || job.rewrite;
   if (job.session_file || !job.bytes.empty() || (job.close && s.files.log.is_open())) return job;
   return std::nullopt;
 }
 
 void SessionStore::record_sync_job_locked(Stored& s, const SyncJob& job,
                                           const SyncOutcome& outcome) {
+  if (outcome.folder_removed) {
+    folder_removed_locked(s);
+    return;
+  }
   if (outcome.session_saved) s.saved_version = std::max(s.saved_version, job.version);
   if (outcome.file_samples) s.samples_on_disk = *outcome.file_samples;
   s.samples_on_disk += outcome.written_samples;
@@ -219,6 +232,25 @@ void SessionStore::record_sync_job_locked(Stored& s, const SyncJob& job,
     log::error("storage: giving up on the samples file of session " + s.id +
                "; its samples are kept in memory only");
   }
+}
+
+void SessionStore::folder_removed_locked(Stored& s) {
+  if (s.folder_removed) return;
+  s.folder_removed = true;
+  s.pending.clear();
+  for (auto it = unsaved_documents_.begin(); it != unsaved_documents_.end();)
+    it = it->first.first == s.id ? unsaved_documents_.erase(it) : std::next(it);
+  removed_.push_back(s.id);
+  log::warning("storage: " + state_dir_.session_directory(s.id).full().string() +
+               " was removed: session " + s.id +
+               " is deleted, so nothing of it is written again (served from memory until "
+               "magcald restarts)");
+}
+
+bool SessionStore::folder_removed(const std::string& id) {
+  std::lock_guard lock(mutex_);
+  const Stored* s = find_locked(id);
+  return s != nullptr && s->folder_removed;
 }
 
 void SessionStore::stop_locked(Stored& s, StopReason reason) {
@@ -626,24 +658,36 @@ std::optional<std::string> SessionStore::write_document(const std::string& sessi
   std::lock_guard writing(document_mutex_);
   json content;
   bool latest = false;
+  bool collecting = false;
   {
     std::lock_guard lock(mutex_);
     const auto it = unsaved_documents_.find({session_id, file});
     if (it == unsaved_documents_.end()) return std::nullopt;  // written meanwhile
-    const Stored* s = find_locked(session_id);
-    if (s != nullptr && !s->session_on_disk) {
+    Stored* s = find_locked(session_id);
+    if (s == nullptr || s->folder_removed) {
+      unsaved_documents_.erase(it);  // nowhere to keep it
+      return std::nullopt;
+    }
+    if (!s->session_on_disk) {
       it->second.waited_for_session = true;  // the pass that writes session.json writes it
       return std::nullopt;
     }
+    collecting = s->collecting;
     content = it->second.content;
     // latest_result.json names the newest fit only: an older result must not replace it.
     latest = file == kFitDocument.file && latest_ && latest_->session_id == session_id &&
              latest_->result_seq == content.value("result_seq", std::uint64_t{0});
   }
-  auto error = storage::make_directory(state_dir_.session_directory(session_id));
-  if (!error)
-    error = storage::write_file_atomic(state_dir_.session_file(session_id, file.c_str()),
-                                       content.dump(2) + "\n");
+  // Its session.json reached the disk, so its directory was made: gone now, it was removed.
+  // A collecting session's is made anew with its samples file (write_session_files), and the
+  // document follows; a stopped session's stays deleted.
+  if (session_directory_removed(state_dir_, session_id)) {
+    std::lock_guard lock(mutex_);
+    if (Stored* s = find_locked(session_id); s != nullptr && !collecting) folder_removed_locked(*s);
+    return std::nullopt;
+  }
+  auto error = storage::write_file_atomic(state_dir_.session_file(session_id, file.c_str()),
+                                          content.dump(2) + "\n");
   if (!error && latest) {
     json latest_file = content;
     latest_file["session_id"] = session_id;
@@ -813,6 +857,7 @@ json SessionStore::storage_json_locked() const {
           {"unreadable", unreadable_},
           {"skipped", std::move(skipped)},
           {"rewritten", rewritten_},
+          {"removed", removed_},
           {"torn_lines_dropped", torn_lines_dropped_}};
 }
 

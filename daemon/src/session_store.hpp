@@ -211,6 +211,9 @@ class SessionStore {
   // the session is gone.
   bool store_document(const std::string& session_id, const char* file,
                       const nlohmann::json& document);
+  // Whether session `id`'s directory was removed by hand (after its files were closed):
+  // nothing of it, a fit or verification of it neither, is written again (storage.removed).
+  bool folder_removed(const std::string& id);
   // Whether sessions/<id>/<file> handed to store_document is not on disk yet.
   bool document_unsaved(const std::string& session_id, const char* file);
 
@@ -265,6 +268,8 @@ class SessionStore {
   Stored* current_locked();
   Stored* find_locked(const std::string& id);
   void stop_locked(Stored& session, StopReason reason);
+  // Its directory is gone though its session.json had reached the disk: deleted by hand.
+  void folder_removed_locked(Stored& session);
   nlohmann::json storage_json_locked() const;
   nlohmann::json latest_result_summary_locked() const;
   SessionState state_locked() const;
@@ -307,6 +312,7 @@ class SessionStore {
   std::vector<std::string> unreadable_;             // files left in place at load, unreadable (why)
   std::vector<StateDir::Loaded::Skipped> skipped_;  // directories not loaded as sessions
   std::vector<std::string> rewritten_;  // samples files deleted while open and rewritten
+  std::vector<std::string> removed_;    // sessions whose directory was removed (folder_removed)
   std::uint64_t torn_lines_dropped_ = 0;
 };
 
