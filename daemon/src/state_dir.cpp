@@ -451,10 +451,12 @@ StateDir::Loaded StateDir::load() const {
             [](const auto& a, const auto& b) { return a.name < b.name; });
   // Oldest first by the id's counter, which each start takes above every one before it: the
   // wall clock may have been stepped back between two starts, so their recorded times may not
-  // say which came first. The start time only breaks a tie (hand-made directories).
-  std::sort(loaded.sessions.begin(), loaded.sessions.end(), [](const auto& a, const auto& b) {
-    return std::tie(a.session.number, a.session.started_at, a.session.id) <
-           std::tie(b.session.number, b.session.started_at, b.session.id);
+  // say which came first. A counter no start of ours gave (at or above the ceiling: planted)
+  // ranks below all; the start time only breaks a tie (hand-made directories).
+  const auto rank = [](const Session& s) { return s.number < kCounterCeiling ? s.number : 0; };
+  std::sort(loaded.sessions.begin(), loaded.sessions.end(), [&](const auto& a, const auto& b) {
+    return std::make_tuple(rank(a.session), a.session.started_at, a.session.id) <
+           std::make_tuple(rank(b.session), b.session.started_at, b.session.id);
   });
   for (std::size_t index = 0; index < loaded.sessions.size(); ++index) {
     const bool newest = index + 1 == loaded.sessions.size();

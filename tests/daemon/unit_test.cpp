@@ -936,17 +936,17 @@ TEST(SessionStore, ARecoveredSessionsRateIsFromItsFirstToItsLastSampleToTheMilli
 TEST(StateDir, LoadRecoversTheNewestCollectingSessionAndKeepsOnlyItsSamples) {
   // Files written by hand, as a crash leaves them, read by StateDir alone (no store, no lock).
   const TempDir dir("magcald-unit");
-  const fs::path older = dir.path() / "sessions" / "20260101-100000-7";
-  const fs::path newest = dir.path() / "sessions" / "20260101-110000-3";
+  const fs::path older = dir.path() / "sessions" / "20260101-100000-3";
+  const fs::path newest = dir.path() / "sessions" / "20260101-110000-7";
   fs::create_directories(older);
   fs::create_directories(newest);
   fs::create_directories(dir.path() / "sessions" / "not-a-session");
   write_text(older / "session.json",
-             R"({"id": "20260101-100000-7", "state": "stopped", "samples": 2,
+             R"({"id": "20260101-100000-3", "state": "stopped", "samples": 2,
                  "started_at": "2026-01-01T10:00:00Z", "stop_reason": "requested"})");
   write_text(older / "samples.csv", "x,y,z\n1,2,3\n4,5,6\n");
   write_text(newest / "session.json",
-             R"({"id": "20260101-110000-3", "state": "collecting", "label": "rig 3"})");
+             R"({"id": "20260101-110000-7", "state": "collecting", "label": "rig 3"})");
   // Two good lines, a malformed one and a torn last line.
   write_text(newest / "samples.csv", "x,y,z\n1,2,3\nnot,a,line\n4,5,6\n7,8");
 
@@ -955,12 +955,12 @@ TEST(StateDir, LoadRecoversTheNewestCollectingSessionAndKeepsOnlyItsSamples) {
   EXPECT_TRUE(loaded.errors.empty());
   ASSERT_EQ(loaded.sessions.size(), 2u);  // the odd directory is ignored
   const auto& first = loaded.sessions[0];
-  EXPECT_EQ(first.session.id, "20260101-100000-7");
+  EXPECT_EQ(first.session.id, "20260101-100000-3");
   EXPECT_FALSE(first.recovered);
   EXPECT_EQ(first.session.sample_count, 2u);
   EXPECT_EQ(first.session.samples.size(), 0u);  // an older stopped session stays on disk
   const auto& last = loaded.sessions[1];
-  EXPECT_EQ(last.session.id, "20260101-110000-3");
+  EXPECT_EQ(last.session.id, "20260101-110000-7");
   EXPECT_TRUE(last.recovered);
   EXPECT_FALSE(last.session.collecting);
   EXPECT_EQ(last.session.stop_reason, StopReason::daemon_restart);
@@ -975,7 +975,7 @@ TEST(StateDir, LoadRecoversTheNewestCollectingSessionAndKeepsOnlyItsSamples) {
   ASSERT_EQ(loaded.set_aside.size(), 1u);
   EXPECT_NE(loaded.set_aside[0].find("samples.csv.corrupt-"), std::string::npos);
   EXPECT_EQ(read_text(newest / "samples.csv"), "x,y,z\n1,2,3\n4,5,6\n");
-  EXPECT_EQ(state_dir.session_file("20260101-110000-3", StateDir::kSamplesFile).full(),
+  EXPECT_EQ(state_dir.session_file("20260101-110000-7", StateDir::kSamplesFile).full(),
             newest / "samples.csv");
   // A second load finds nothing more to drop or set aside.
   const StateDir::Loaded again = state_dir.load();
@@ -1243,7 +1243,7 @@ TEST(SessionStore, StatusStateAndSessionStateAlwaysAgree) {
 
 // A session dir whose counter is near 2^64 (made by hand, or planted) must neither wrap the
 // counter nor make an older session count as the newest after a restart.
-TEST(SessionStore, SessionsAreOrderedByTheirStartNotByAWrappingCounter) {
+TEST(SessionStore, SessionsAreOrderedByTheirCounterAPlantedHugeOneOldest) {
   const TempDir dir("magcald-unit");
   const std::string planted = "20200101-000000-18446744073709551614";
   fs::create_directories(dir.path() / "sessions" / planted);
