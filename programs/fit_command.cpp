@@ -233,6 +233,8 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
 // The prior from an earlier `magcal fit` (or /result) JSON (report::prior_from_json).
 report::StoredPrior read_prior(const std::string& path) {
   const nlohmann::json j = nlohmann::json::parse(read_side_file("--prior", path), nullptr, false);
+  // As verify's --calibration: a file that does not parse is not JSON, whatever it holds.
+  if (j.is_discarded()) throw InputError("--prior " + path + ": not JSON");
   try {
     return report::prior_from_json(j);
   } catch (const std::invalid_argument& error) {

@@ -874,6 +874,24 @@ TEST_F(FitCommand, ABrokenPriorFileIsAnInputError) {
   EXPECT_NE(missing.err.find("none.json"), std::string::npos) << missing.err;
 }
 
+// A prior that does not parse, garbage or a result cut short, is said to be not JSON, as
+// verify says of such a --calibration, not a JSON without a 'calibration' object.
+TEST_F(FitCommand, APriorThatIsNotJsonIsSaidToBeNotJsonAsVerifySays) {
+  const RunResult fit = run({kBazhin});
+  ASSERT_EQ(fit.exit_status, 0) << fit.err;
+  const fs::path garbage = write_file("garbage.json", "garbage");
+  const fs::path cut = write_file("cut.json", fit.out.substr(0, fit.out.size() / 2));
+  for (const fs::path& prior : {garbage, cut}) {
+    SCOPED_TRACE(prior.string());
+    const RunResult r = run({"--prior", prior.string(), kBazhin});
+    EXPECT_EQ(r.exit_status, 2);
+    EXPECT_EQ(r.err, "magcal fit: --prior " + prior.string() + ": not JSON\n");
+    const RunResult v = run_tool("verify", {"--calibration", prior.string(), kBazhin});
+    EXPECT_EQ(v.exit_status, 2);
+    EXPECT_EQ(v.err, "magcal verify: " + prior.string() + ": not JSON\n");
+  }
+}
+
 // The side files of fit and verify (a prior, a stored result, acceptance limits) are small
 // regular files: a directory or a device is named as such (it used to read as empty, and
 // /dev/zero until memory ran out), and a file beyond the bound is refused unread.
