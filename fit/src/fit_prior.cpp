@@ -4,6 +4,7 @@
 // mapped back. The prior's own stddev is carried into b by its sensitivity.
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <optional>
 #include <string>
 #include <utility>
@@ -12,6 +13,7 @@
 
 #include "fit_internal.hpp"
 #include "magcal/fit/fit.hpp"
+#include "magcal/fit/verify.hpp"
 #include "sphere_internal.hpp"
 #include "verdict.hpp"
 
@@ -207,7 +209,19 @@ FitOutcome fit_with_prior(const std::vector<Eigen::Vector3d>& samples, const Pri
   const detail::VerdictFacts facts =
       detail::facts_of(r, *planarity, sphere->facts.replicate_failures, options.units);
   detail::judge(facts, r);
-  if (const auto stale = prior_staleness(r, y, prior, mapped, sphere_options)) {
+  // A field scale a unit's factor off (100 for uT samples under a prior in gauss) is samples
+  // in another unit, as verify's field mismatch: their noise is then in that unit too, so the
+  // staleness test below would call the soft iron changed.
+  if (!within_field_factor(y.field_radius)) {
+    char text[240];
+    std::snprintf(text, sizeof text,
+                  "the samples' field is %.4g times the prior's, more than %g times off: the "
+                  "samples are most likely in another unit than the prior; give their unit "
+                  "(--units) and they are converted to the prior's",
+                  y.field_radius, kFieldMismatchFactor);
+    r.verdict = Verdict::poor;
+    r.issues.push_back({IssueCode::prior_mismatch, text});
+  } else if (const auto stale = prior_staleness(r, y, prior, mapped, sphere_options)) {
     r.verdict = Verdict::poor;
     r.issues.push_back({IssueCode::prior_mismatch,
                         *stale + ": the soft iron has changed since the prior; calibrate again "

@@ -25,10 +25,8 @@ std::optional<FieldMismatch> field_mismatch(const SphereFit& sphere, const Resid
   // r_i = |C_i| - target, so the mean radius is the target plus the mean residual.
   const double ratio = (target_field + residuals.mean) / target_field;
   const double radius_ratio = sphere.radius / target_field;
-  const auto within = [](double r) {
-    return r <= kFieldMismatchFactor && r >= 1 / kFieldMismatchFactor;
-  };
-  if (within(ratio) && (!sphere_determined || within(radius_ratio))) return std::nullopt;
+  if (within_field_factor(ratio) && (!sphere_determined || within_field_factor(radius_ratio)))
+    return std::nullopt;
   return FieldMismatch{ratio, radius_ratio, kFieldMismatchFactor, target_field, sphere_determined};
 }
 

@@ -28,6 +28,13 @@ struct ResidualStats {
 // or a bent mount moves it by tens of percent. 2 sits well between the two.
 inline constexpr double kFieldMismatchFactor = 2.0;
 
+// Whether a ratio of two fields is within kFieldMismatchFactor of 1, either way: the rule that
+// tells a changed unit (a soft iron, a mount) from samples in another unit, for a verification
+// and for a prior's field scale alike.
+constexpr bool within_field_factor(double ratio) {
+  return ratio <= kFieldMismatchFactor && ratio >= 1 / kFieldMismatchFactor;
+}
+
 // The calibrated field is not the calibration's: most likely the samples are in another unit.
 // Both sizes are measured: samples far smaller than the calibration's unit land near -K b,
 // whose distance from the origin can be close to the target (a hard iron near the field's
