@@ -16,13 +16,13 @@ namespace {
 // Thresholds, with the reasons given in fit/README.md.
 constexpr double kCoverageMarginal = 0.50;  // share of the 100 equal-area regions
 constexpr double kCoveragePoor = 0.25;
-constexpr double kPlanarityPoor = 0.10;     // thinnest / widest spread of calibrated samples
-constexpr double kResidualMarginal = 0.05;  // verification radius_std / target radius
-constexpr double kResidualPoor = 0.10;
+constexpr double kPlanarityPoor = 0.10;  // thinnest / widest spread of calibrated samples
 constexpr double kDeterminationPoor = 0.05;
 constexpr double kOutliersMarginal = 0.10;  // outlier share
 constexpr double kOutliersPoor = 0.25;
 constexpr double kConditionMarginal = 3.0;  // ellipsoid axis ratio
+// HIGH_RESIDUAL's kResidualMarginal and kResidualPoor (verification radius_std / target radius)
+// are in fit.hpp, where verify's default limits read them too.
 // Earth's field at the surface (fit.hpp, with its reason).
 constexpr double kEarthFieldMinMicrotesla = kEarthFieldMicrotesla.min_ut;
 constexpr double kEarthFieldMaxMicrotesla = kEarthFieldMicrotesla.max_ut;

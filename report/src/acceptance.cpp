@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "magcal/cli/text.hpp"
+#include "magcal/fit/fit.hpp"
 #include "magcal/units.hpp"
 
 namespace magcal::report {
@@ -409,6 +410,13 @@ AcceptanceLimits parse_acceptance_text(const std::string& text) {
     }
   }
   check_acceptance_limits(limits);
+  return limits;
+}
+
+AcceptanceLimits default_verification_limits() {
+  AcceptanceLimits limits;
+  limits.center_max = fit::kResidualPoor;
+  limits.radius_std_max = fit::kResidualPoor;
   return limits;
 }
 

@@ -179,6 +179,12 @@ struct FieldRange {
 };
 inline constexpr FieldRange kEarthFieldMicrotesla{22.0, 67.0};
 
+// HIGH_RESIDUAL's levels (fit/README.md, "Verdict"): the calibrated samples' radius_std above
+// these fractions of the target field makes a fit marginal, and poor (the public captures are
+// 0.013-0.021). `magcal verify` judges a verification by the poor level when given no limits.
+inline constexpr double kResidualMarginal = 0.05;
+inline constexpr double kResidualPoor = 0.10;
+
 // Fewest samples fit_calibration accepts for a model (automatic: the offset model's minimum).
 std::size_t min_samples(Model model);
 

@@ -80,6 +80,12 @@ void check_limits_apply(const AcceptanceLimits& limits, AcceptanceDocument docum
 // for a verification.
 AcceptanceLimits limits_for(AcceptanceLimits limits, AcceptanceDocument document);
 
+// The limits `magcal verify` judges a verification by when given none: the calibrated
+// samples' sphere centred within, and scattering about it by at most, HIGH_RESIDUAL's poor level
+// (fit::kResidualPoor, a fraction of the target field). A calibration of another unit, or of
+// this one before its hard or soft iron changed, fails them.
+AcceptanceLimits default_verification_limits();
+
 // The limits as JSON, with the same names (for logs and the docs' example).
 nlohmann::json acceptance_limits_json(const AcceptanceLimits& limits);
 
