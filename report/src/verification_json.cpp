@@ -67,25 +67,37 @@ fit::FitOptions::Units units_of(const json& result) {
 }
 
 // Says what the ratio means; the remedy is the caller's (a command line option, a session).
-std::string field_mismatch_message(const fit::FieldMismatch& mismatch, Unit calibration_units) {
-  const std::string unit = calibration_units == Unit::unknown
-                               ? std::string("its unit is not recorded")
-                               : std::string("it is in ") + to_string(calibration_units);
+// Samples whose unit is known were converted to the calibration's (or were in it already): then
+// the unit is not what differs.
+std::string field_mismatch_message(const fit::FieldMismatch& mismatch, Unit calibration_units,
+                                   Unit samples_units) {
+  std::string cause;
+  if (calibration_units == Unit::unknown || samples_units == Unit::unknown) {
+    cause = "the samples are most likely in another unit than the calibration (" +
+            (calibration_units == Unit::unknown
+                 ? std::string("its unit is not recorded")
+                 : std::string("it is in ") + to_string(calibration_units)) +
+            ")";
+  } else {
+    cause = std::string("the samples are in ") + to_string(samples_units) +
+            (samples_units == calibration_units ? std::string(" as the calibration is")
+                                                : std::string(", converted to the calibration's ") +
+                                                      to_string(calibration_units)) +
+            ", so they are another unit's samples or the calibration is not theirs";
+  }
   char text[320];
   if (mismatch.radius_judged) {
     std::snprintf(text, sizeof text,
                   "the calibrated samples lie on a sphere of %.4g times the calibration's target "
-                  "field %g, at a mean distance of %.4g times it from the origin: the samples are "
-                  "most likely in another unit than the calibration (%s)",
-                  mismatch.radius_ratio, mismatch.target_field, mismatch.ratio, unit.c_str());
+                  "field %g, at a mean distance of %.4g times it from the origin: ",
+                  mismatch.radius_ratio, mismatch.target_field, mismatch.ratio);
   } else {  // held still or turned a little: their sphere says nothing, their distance does
     std::snprintf(text, sizeof text,
                   "the calibrated samples lie at a mean distance of %.4g times the "
-                  "calibration's target field %g from the origin: the samples are most likely "
-                  "in another unit than the calibration (%s)",
-                  mismatch.ratio, mismatch.target_field, unit.c_str());
+                  "calibration's target field %g from the origin: ",
+                  mismatch.ratio, mismatch.target_field);
   }
-  return text;
+  return text + cause;
 }
 
 }  // namespace
@@ -135,8 +147,8 @@ AppliedCalibration calibration_from_json(const json& result) {
   return out;
 }
 
-json verification_to_json(const fit::Verification& v, const json& result,
-                          const InputCounts& input) {
+json verification_to_json(const fit::Verification& v, const json& result, const InputCounts& input,
+                          Unit samples_units) {
   std::string hit;
   hit.reserve(v.coverage.hit.size());
   for (bool region_hit : v.coverage.hit) hit.push_back(region_hit ? '1' : '0');
@@ -172,7 +184,7 @@ json verification_to_json(const fit::Verification& v, const json& result,
         {"ratio", checked(v.field_mismatch->ratio, "field_mismatch.ratio")},
         {"radius_ratio", checked(v.field_mismatch->radius_ratio, "field_mismatch.radius_ratio")},
         {"limit", v.field_mismatch->limit},
-        {"message", field_mismatch_message(*v.field_mismatch, units_of(result))}};
+        {"message", field_mismatch_message(*v.field_mismatch, units_of(result), samples_units)}};
   return out;
 }
 

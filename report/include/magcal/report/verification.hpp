@@ -42,10 +42,13 @@ StoredPrior prior_from_json(const nlohmann::json& result_json);
 // the result JSON), "samples" {"total", and write_input_counts's "skipped_lines" and "overflow",
 // what the reading of the samples left out, as the result JSON's}}, and "field_mismatch" {"ratio",
 // "radius_ratio", "limit", "message"} when the verification has one (the message names the
-// calibration's unit). Throws NonFiniteValueError for a NaN (a bug).
+// calibration's unit, and calls the samples most likely in another unit only when
+// `samples_units`, the unit they were in before any conversion to the calibration's, is not
+// known). Throws NonFiniteValueError for a NaN (a bug).
 nlohmann::json verification_to_json(const fit::Verification& verification,
                                     const nlohmann::json& result_json,
-                                    const InputCounts& input = {});
+                                    const InputCounts& input = {},
+                                    Unit samples_units = Unit::unknown);
 
 // {"error": {"code", "message"}} for a verification that cannot be made.
 nlohmann::json verification_refusal_to_json(const fit::VerificationRefusal& refusal);
