@@ -165,8 +165,10 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
         {{"prior", "R.json", "",
           "keep K from an earlier full or diagonal calibration (its result JSON) and fit only b "
           "and the field scale: a quick re-check from a small rotation; the result has the "
-          "prior's model and form (not with --form, nor with a --model but auto); a prior the "
-          "samples no longer fit is reported (PRIOR_MISMATCH, poor)"},
+          "prior's model and form (not with --form, nor with a --model but auto); samples in "
+          "another field unit (--units) are converted to the prior's, the result's unit; a prior "
+          "the samples no longer fit is reported (PRIOR_MISMATCH, poor), and so is a field more "
+          "than 2 times the prior's (samples in another unit: give --units)"},
          [](O& o, V v) {
            if (v.empty()) throw std::invalid_argument("is not a file name");
            o.prior = v;
@@ -298,11 +300,11 @@ int run(int argc, char** argv) {
   std::optional<report::StoredPrior> prior;
   if (!options.prior.empty()) {
     prior = read_prior(options.prior);
-    // The prior's K maps its own unit: samples in another unit would fit a scaled field.
-    if (prior->units != report::Units::unknown && fit_options.units != report::Units::unknown &&
-        prior->units != fit_options.units)
-      throw InputError("--prior " + options.prior + " is in " + report::to_string(prior->units) +
-                       ", the samples in " + report::to_string(fit_options.units));
+    // The prior's K maps its own unit: samples in another field unit are converted to it, as
+    // verify converts them to its calibration's, and the result is in the prior's unit.
+    if (to_side_file_units(file.samples, fit_options.units, prior->units, name,
+                           "the prior (" + options.prior + ")"))
+      fit_options.units = prior->units;
   }
   fit::FitOutcome outcome;
   if (prior) {

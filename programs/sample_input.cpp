@@ -62,4 +62,20 @@ SampleInput read_sample_input(const SampleCommand& command, const SampleInputOpt
   return in;
 }
 
+bool to_side_file_units(std::vector<Eigen::Vector3d>& samples, report::Units from, report::Units to,
+                        const std::string& name, const std::string& side) {
+  if (from == report::Units::unknown || to == report::Units::unknown || from == to) return false;
+  const std::optional<double> factor = conversion_factor(from, to);
+  if (!factor)
+    throw InputError(name + ": the samples are in " + report::to_string(from) + ", " + side +
+                     " is in " + report::to_string(to) +
+                     ", and counts have no fixed size in a field unit to convert by");
+  if (const auto i = first_unconvertible(samples, *factor))
+    throw InputError(name + ": sample " + std::to_string(*i + 1) +
+                     " is too large to convert from " + report::to_string(from) + " to " +
+                     report::to_string(to) + " (it would be infinite)");
+  for (Eigen::Vector3d& sample : samples) sample *= *factor;
+  return true;
+}
+
 }  // namespace magcal::programs

@@ -8,6 +8,9 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <vector>
+
+#include <Eigen/Core>
 
 #include "magcal/input/sample_file.hpp"
 #include "magcal/protocol/decoder.hpp"
@@ -46,5 +49,13 @@ struct SampleInput {
 // read into a FileSamples emplaced there instead, its passes leaving out the overflow markers.
 SampleInput read_sample_input(const SampleCommand& command, const SampleInputOptions& options,
                               std::optional<FileSamples>* passes = nullptr);
+
+// Brings the samples, in `from`, to the unit `to` of the calibration they are put under (verify's
+// --calibration, fit's --prior: `side` names it, "the prior (R.json)") when both are known:
+// converted between uT, gauss and mG. Throws InputError "NAME: ..." when one of the two is
+// counts (no gain to convert by) or a sample would become infinite. Returns whether it
+// converted.
+bool to_side_file_units(std::vector<Eigen::Vector3d>& samples, report::Units from, report::Units to,
+                        const std::string& name, const std::string& side);
 
 }  // namespace magcal::programs

@@ -65,24 +65,6 @@ VerifyOptions parse_arguments(int argc, char** argv) {
   return options;
 }
 
-// Brings the samples to the calibration's unit when both are known: converted between uT,
-// gauss and mG, an InputError when one of the two is counts (no gain to convert by).
-void to_calibration_units(std::vector<Eigen::Vector3d>& samples, report::Units from,
-                          report::Units to, const std::string& name,
-                          const std::string& calibration) {
-  if (from == report::Units::unknown || to == report::Units::unknown || from == to) return;
-  const std::optional<double> factor = conversion_factor(from, to);
-  if (!factor)
-    throw InputError(name + ": the samples are in " + report::to_string(from) + ", the " +
-                     "calibration (" + calibration + ") is in " + report::to_string(to) +
-                     ", and counts have no fixed size in a field unit to convert by");
-  if (const auto i = first_unconvertible(samples, *factor))
-    throw InputError(name + ": sample " + std::to_string(*i + 1) +
-                     " is too large to convert from " + report::to_string(from) + " to " +
-                     report::to_string(to) + " (it would be infinite)");
-  for (Eigen::Vector3d& sample : samples) sample *= *factor;
-}
-
 nlohmann::json read_result(const std::string& path) {
   nlohmann::json result =
       nlohmann::json::parse(read_side_file("--calibration", path), nullptr, false);
@@ -111,7 +93,8 @@ int run(int argc, char** argv) {
       read_sample_input({"magcal verify", "magcal verify --calibration RESULT.json -"}, source);
   const std::string& name = in.name;
   input::SampleFile& file = in.file;
-  to_calibration_units(file.samples, in.units, calibration.units, name, options.calibration);
+  to_side_file_units(file.samples, in.units, calibration.units, name,
+                     "the calibration (" + options.calibration + ")");
   const fit::VerificationOutcome outcome =
       fit::verify_calibration(file.samples, calibration.K, calibration.b, calibration.target_field);
   if (!outcome.ok()) {
