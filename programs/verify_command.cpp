@@ -35,11 +35,15 @@ constexpr const char* kVerifyAbout =
     "Applies the calibration of RESULT.json (a `magcal fit` or magcald result) unchanged to the\n"
     "samples in FILE (a second rotation of the same unit) and prints the verification JSON:\n"
     "the sphere of the calibrated samples, their residuals against the target field and their\n"
-    "coverage. Exit status: 0 verified (with --accept: passed), 1 the samples cannot verify\n"
-    "anything (the refusal JSON is printed), 2 a usage or input error, 3 fails --accept, 4\n"
-    "the calibrated samples' sphere or their mean radius is more than 2 times off the\n"
-    "calibration's target field: the samples are most likely in another unit than the\n"
-    "calibration (the verification JSON is printed with \"field_mismatch\"). With --units,\n"
+    "coverage, judged by --accept's limits or, without it, by the default limits\n"
+    "center_max=0.1,radius_std_max=0.1 (HIGH_RESIDUAL's poor level, a fraction of the target\n"
+    "field: a calibration of another unit, or from before this unit's iron changed, fails\n"
+    "them); \"acceptance\" names the checks. Exit status: 0 verified (with --accept: passed),\n"
+    "1 the samples cannot verify anything (the refusal JSON is printed), 2 a usage or input\n"
+    "error, 3 fails --accept, 4 fails the default limits, or the calibrated samples' sphere or\n"
+    "their mean radius is more than 2 times off the calibration's target field\n"
+    "(\"field_mismatch\": samples of unknown unit most likely in another unit than the\n"
+    "calibration; converted ones another unit's, or a wrong calibration). With --units,\n"
     "samples in uT, gauss or mG are converted to the calibration's unit; counts against a\n"
     "field unit is an input error. FILE is read as magcal fit reads it (see its --help): the\n"
     "same warnings on stderr, a file without samples the same input error, the lines\n"
@@ -104,16 +108,39 @@ int run(int argc, char** argv) {
                  outcome.refusal->code.c_str(), outcome.refusal->message.c_str());
     return 1;
   }
-  nlohmann::json result = report::verification_to_json(*outcome.result, stored, in.counts);
+  // Known, the samples' unit was the calibration's or converted to it: a mismatch is then no
+  // unit to give.
+  const bool units_known =
+      in.units != report::Units::unknown && calibration.units != report::Units::unknown;
+  nlohmann::json result =
+      report::verification_to_json(*outcome.result, stored, in.counts, in.units);
   result["calibration_source"] = {{"file", options.calibration}};
+  const bool mismatch = outcome.result->field_mismatch.has_value();
+  // Without --accept the default limits judge, unless the field mismatch already says why.
+  const bool judged = options.accept || !mismatch;
   const bool passed =
-      !options.accept || report_acceptance(result, *options.accept, "magcal verify");
+      !judged ||
+      report_acceptance(result,
+                        options.accept ? *options.accept : report::default_verification_limits(),
+                        "magcal verify");
   std::fputs((result.dump(2) + "\n").c_str(), stdout);
-  if (outcome.result->field_mismatch) {
+  if (mismatch) {
+    std::fprintf(stderr, "magcal verify: %s: %s; %s\n", name.c_str(),
+                 result["field_mismatch"]["message"].get<std::string>().c_str(),
+                 units_known ? "check that the calibration is this unit's, or calibrate it again "
+                               "from a full rotation"
+                             : "give the samples' unit with --units, or verify with samples in "
+                               "the calibration's unit");
+    return 4;
+  }
+  if (!passed && !options.accept) {
     std::fprintf(stderr,
-                 "magcal verify: %s: %s; give the samples' unit with --units, or verify with "
-                 "samples in the calibration's unit\n",
-                 name.c_str(), result["field_mismatch"]["message"].get<std::string>().c_str());
+                 "magcal verify: %s: not verified: the calibrated samples are off the "
+                 "calibration's unit sphere by more than the default limits (center_max and "
+                 "radius_std_max %g of the target field): the calibration is another unit's, or "
+                 "this unit's hard or soft iron changed since; check --calibration, or calibrate "
+                 "again from a full rotation (--accept sets other limits)\n",
+                 name.c_str(), fit::kResidualPoor);
     return 4;
   }
   return passed ? 0 : 3;

@@ -503,13 +503,17 @@ TEST_F(FitCommand, VerifyLeavesOutOverflowMarkersAsFitDoes) {
                                                  {"--units", "uT", plain.string()}}) {
       std::vector<std::string> all = {"--calibration", calibration};
       all.insert(all.end(), args.begin(), args.end());
+      // Three readings at -4096 sit far off the unit sphere: kept, they fail verify's default
+      // limits (exit 4), which says they were verified as readings.
       const RunResult kept = run_tool("verify", all);
-      ASSERT_EQ(kept.exit_status, 0) << kept.err;
+      ASSERT_EQ(kept.exit_status, 4) << kept.err;
       const json v = json::parse(kept.out);
       EXPECT_EQ(v.at("samples").at("overflow"), 0);
       EXPECT_EQ(v.at("samples").at("total"), 350);
       EXPECT_NE(v.at("verification"), expected.at("verification"));
       EXPECT_EQ(kept.err.find("overflow"), std::string::npos) << kept.err;
+      EXPECT_NE(kept.err.find("not verified"), std::string::npos) << kept.err;
+      EXPECT_NE(kept.err.find("not verified"), std::string::npos) << kept.err;
     }
     const RunResult contradicted =
         run_tool("verify", {"--calibration", calibration, "--chip", "hmc5883l", qmc.string()});
@@ -804,6 +808,109 @@ TEST_F(FitCommand, VerifyOfSamplesInAnotherUnitFailsNamingTheUnitsUnlessTold) {
     EXPECT_NEAR(t.at("verification").at("radius_std").get<double>(), kCkExplorerRadiusStd,
                 kRadiusStdTolerance);
   }
+}
+
+// The ck-explorer capture (gauss) with its hard iron moved by `shift_x` gauss along x: the same
+// unit after a magnet came near it, or another unit of the same kind.
+std::string shifted_ck_explorer(double shift_x) {
+  std::istringstream in(slurp(kCkExplorer));
+  std::string line;
+  std::getline(in, line);
+  std::string out = line + "\n";
+  while (std::getline(in, line)) {
+    std::vector<double> v;
+    std::istringstream fields(line);
+    for (std::string field; std::getline(fields, field, ',');) v.push_back(std::stod(field));
+    char text[160];
+    std::snprintf(text, sizeof text, "%.6g,%.6g,%.6g,%.6f,%.6f,%.6f\n", v.at(0), v.at(1), v.at(2),
+                  v.at(3) + shift_x, v.at(4), v.at(5));
+    out += text;
+  }
+  return out;
+}
+
+// Without --accept a verification is still judged: calibrated samples whose sphere sits a whole
+// field off the origin (the hard iron moved by the field's size) are not verified, exit 4, with
+// the default limits' checks in the JSON and on stderr what is off and what to do. --accept
+// replaces the defaults.
+TEST_F(FitCommand, VerifyWithoutAcceptFailsACalibrationFarOffTheUnitSphere) {
+  const RunResult fit = run({"--units", "gauss", kCkExplorer});
+  ASSERT_EQ(fit.exit_status, 0) << fit.err;
+  const fs::path result = write_file("result.json", fit.out);
+  const RunResult same = run_tool("verify", {"--calibration", result.string(), kCkExplorer});
+  ASSERT_EQ(same.exit_status, 0) << same.err;
+  EXPECT_TRUE(json::parse(same.out).at("acceptance").at("pass").get<bool>());
+
+  const fs::path moved = write_file("moved.csv", shifted_ck_explorer(0.3));
+  const RunResult off = run_tool("verify", {"--calibration", result.string(), moved.string()});
+  EXPECT_EQ(off.exit_status, 4) << off.err;
+  const json o = json::parse(off.out);
+  EXPECT_FALSE(o.contains("field_mismatch"));
+  EXPECT_FALSE(o.at("acceptance").at("pass").get<bool>());
+  bool center_failed = false;
+  for (const json& check : o.at("acceptance").at("checks")) {
+    if (check.at("name") != "center_max") continue;
+    center_failed = !check.at("pass").get<bool>();
+    EXPECT_EQ(check.at("limit").get<double>(), 0.1);
+    EXPECT_GT(check.at("value").get<double>(), 0.5);
+  }
+  EXPECT_TRUE(center_failed) << off.out;
+  EXPECT_NE(off.err.find("acceptance failed: center_max"), std::string::npos) << off.err;
+  EXPECT_NE(off.err.find("not verified"), std::string::npos) << off.err;
+  EXPECT_NE(off.err.find("calibrate again from a full rotation"), std::string::npos) << off.err;
+
+  const RunResult loose = run_tool(
+      "verify", {"--calibration", result.string(), "--accept", "center_max=2", moved.string()});
+  EXPECT_EQ(loose.exit_status, 0) << loose.err;
+}
+
+// Samples whose unit was given are converted: a field mismatch then is no unit to give, and the
+// message says so (uT samples said to be mG land near 0 in gauss).
+TEST_F(FitCommand, VerifyOfConvertedSamplesThatMismatchDoesNotAskForTheirUnit) {
+  const RunResult fit = run({"--units", "gauss", kCkExplorer});
+  ASSERT_EQ(fit.exit_status, 0) << fit.err;
+  const fs::path result = write_file("result.json", fit.out);
+  const fs::path in_ut = write_file("in-ut.csv", scaled_ck_explorer(100));
+  const RunResult r =
+      run_tool("verify", {"--calibration", result.string(), "--units", "mG", in_ut.string()});
+  EXPECT_EQ(r.exit_status, 4) << r.err;
+  EXPECT_EQ(r.err.find("--units"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("most likely in another unit"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("the samples are in mG, converted to the calibration's gauss"),
+            std::string::npos)
+      << r.err;
+  EXPECT_NE(r.err.find("check that the calibration is this unit's"), std::string::npos) << r.err;
+}
+
+// A prior in gauss and samples in uT: told their unit, the samples are converted to the prior's
+// (as verify converts them) and re-checked; not told, the factor of 100 is said to be a unit,
+// not a changed soft iron.
+TEST_F(FitCommand, APriorInAnotherUnitConvertsTheSamplesOrSaysToGiveTheirUnit) {
+  const RunResult full = run({"--units", "gauss", kCkExplorer});
+  ASSERT_EQ(full.exit_status, 0) << full.err;
+  const fs::path prior = write_file("prior.json", full.out);
+  const fs::path in_ut = write_file("in-ut.csv", scaled_ck_explorer(100));
+  const RunResult told = run({"--prior", prior.string(), "--units", "uT", in_ut.string()});
+  ASSERT_EQ(told.exit_status, 0) << told.err;
+  const json t = json::parse(told.out);
+  EXPECT_EQ(t.at("units"), "gauss");
+  EXPECT_TRUE(t.at("quality").at("issues").empty()) << told.out;
+  const json f = json::parse(full.out);
+  for (std::size_t i = 0; i < 3; ++i)
+    EXPECT_NEAR(t["calibration"]["b"][i].get<double>(), f["calibration"]["b"][i].get<double>(),
+                0.003);
+
+  const RunResult untold = run({"--prior", prior.string(), in_ut.string()});
+  ASSERT_EQ(untold.exit_status, 0) << untold.err;
+  const json u = json::parse(untold.out);
+  EXPECT_EQ(u.at("quality").at("verdict"), "poor");
+  ASSERT_EQ(u.at("quality").at("issues").size(), 1U) << untold.out;
+  const std::string message = u["quality"]["issues"][0].at("message").get<std::string>();
+  EXPECT_EQ(u["quality"]["issues"][0].at("code"), "PRIOR_MISMATCH");
+  EXPECT_NE(message.find("most likely in another unit than the prior"), std::string::npos)
+      << message;
+  EXPECT_NE(message.find("--units"), std::string::npos) << message;
+  EXPECT_EQ(message.find("soft iron"), std::string::npos) << message;
 }
 
 // A finite sample that the conversion would make infinite (1e308 gauss in mG) is named as such,

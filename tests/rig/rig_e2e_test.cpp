@@ -270,9 +270,14 @@ TEST_F(Rig, MagcalVerifyAppliesAStoredCalibrationToASecondRotation) {
                          dir_.path());
   EXPECT_EQ(wrong.exit_code, 3) << wrong.err;
   EXPECT_NE(wrong.err.find("center_max"), std::string::npos) << wrong.err;
-  // Without limits it is a report, exit 0; a result without a calibration is an input error.
+  // Without limits the default ones judge (center_max 0.1 of the field: the other unit's hard
+  // iron is 0.26 of it off), exit 4; a result without a calibration is an input error.
+  const auto unlimited =
+      run({MAGCAL_PATH, "verify", "--calibration", result.string(), other.string()}, dir_.path());
+  EXPECT_EQ(unlimited.exit_code, 4) << unlimited.err;
+  EXPECT_NE(unlimited.err.find("not verified"), std::string::npos) << unlimited.err;
   EXPECT_EQ(
-      run({MAGCAL_PATH, "verify", "--calibration", result.string(), other.string()}, dir_.path())
+      run({MAGCAL_PATH, "verify", "--calibration", result.string(), second.string()}, dir_.path())
           .exit_code,
       0);
   write_text(dir_.path() / "not-a-result.json", R"({"error": {"code": "TOO_FEW_SAMPLES"}})");
