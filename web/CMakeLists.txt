@@ -37,6 +37,7 @@ target_link_libraries(magcal_web_json PUBLIC nlohmann_json::nlohmann_json PRIVAT
 add_library(magcal_web
   src/http_server.cpp
   src/connection_server.cpp
+  src/request_head.cpp
   src/auth.cpp
   "${MAGCAL_WEB_ASSETS_CPP}")
 target_include_directories(magcal_web PUBLIC include PRIVATE src)

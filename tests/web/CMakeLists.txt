@@ -2,7 +2,7 @@
 # Also runs under qemu-user in CI's arm64 stage (scripts/arm64-stage.sh selects label arm64).
 set_property(DIRECTORY APPEND PROPERTY LABELS arm64)
 add_executable(magcal_web_tests http_server_test.cpp http_abuse_test.cpp http_strict_test.cpp
-                                http_bulk_test.cpp http_query_test.cpp)
+                                http_bulk_test.cpp http_query_test.cpp http_edges_test.cpp)
 target_link_libraries(magcal_web_tests PRIVATE magcal_web magcal_test_files GTest::gtest_main
                                                Threads::Threads magcal_warnings)
 target_compile_definitions(magcal_web_tests PRIVATE

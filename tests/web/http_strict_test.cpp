@@ -236,6 +236,10 @@ TEST_F(HttpStrictTest, TheConnectionHeadersSayWhetherTheServerCloses) {
       {"a refused request whose body is left unread",
        "POST /nope HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 2\r\n\r\n{}", 404},
       {"HTTP/1.0 without Keep-Alive", "GET /health HTTP/1.0\r\n\r\n", 200},
+      {"close in capitals", "GET /health HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: Close\r\n\r\n",
+       200},
+      {"close among other options",
+       "GET /health HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: TE, close\r\n\r\n", 200},
   };
   for (const Case& c : closing) {
     SCOPED_TRACE(c.what);
@@ -252,6 +256,8 @@ TEST_F(HttpStrictTest, TheConnectionHeadersSayWhetherTheServerCloses) {
   const std::vector<Case> keeping = {
       {"HTTP/1.1", "GET /health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n", 200},
       {"HTTP/1.0 with Keep-Alive", "GET /health HTTP/1.0\r\nConnection: Keep-Alive\r\n\r\n", 200},
+      {"HTTP/1.0 with keep-alive in lower case",
+       "GET /health HTTP/1.0\r\nConnection: keep-alive\r\n\r\n", 200},
       {"a refused request without a body", "GET /nope HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n", 404},
   };
   for (const Case& c : keeping) {

@@ -23,6 +23,7 @@
 
 #include "magcal/web/http_errors.hpp"
 #include "magcal/web/service.hpp"
+#include "request_head.hpp"
 #include "security_headers.hpp"
 
 namespace magcal::web::detail {
@@ -173,6 +174,30 @@ bool has_bare_lf(std::string_view text, char before) {
   return false;
 }
 
+// RFC 9110 §5.5: a field value holds no NUL or other control byte but HTAB (CR and LF end
+// lines). httplib 0.11.4 would cut a value at a NUL ("Content-Length: 2\x0099" framed as 2).
+bool is_forbidden_control(char c) {
+  const auto u = static_cast<unsigned char>(c);
+  return (u < 0x20 && c != '\t' && c != '\r' && c != '\n') || u == 0x7f;
+}
+
+// Whether the stream will refuse this (partial) head whatever follows: a lone LF, a control
+// byte, or a line over httplib's line limit. The poll thread hands such a head over at once.
+bool head_refused_at_once(std::string_view text) {
+  if (has_bare_lf(text, '\0')) return true;
+  std::size_t line = 0;
+  bool first = true;
+  for (const char c : text) {
+    if (is_forbidden_control(c)) return true;
+    if (++line > (first ? kMaxRequestLineBytes : kMaxHeaderLineBytes)) return true;
+    if (c == '\n') {
+      line = 0;
+      first = false;
+    }
+  }
+  return false;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- PeerProgress
@@ -199,6 +224,7 @@ void ConnectionStream::begin_request() {
   phase_ = Phase::headers;
   header_bytes_ = 0;
   header_lines_ = 0;
+  line_bytes_ = 0;
   head_.clear();
   head_line_ = HeadLine::passing;
   held_.clear();
@@ -252,7 +278,10 @@ void ConnectionStream::send_direct(std::string_view reply, std::chrono::millisec
 
 void ConnectionStream::reject(HttpError error, std::string_view message) {
   if (rejected()) return;
-  rejected_status_ = http_error(error).status;
+  const HttpErrorRow& row = http_error(error);
+  rejected_status_ = row.status;
+  rejected_code_ = row.code;
+  rejected_reason_ = message.empty() ? std::string(row.message) : std::string(message);
   send_direct(direct_response(error, message), limits_.write_timeout);
 }
 
@@ -302,10 +331,15 @@ ssize_t ConnectionStream::read_raw(char* ptr, size_t size) {
     // httplib reads the request line and headers one byte at a time; count them here.
     if (header_bytes_ >= limits_.max_header_bytes || header_lines_ >= limits_.max_header_lines) {
       ++counters_.header_too_large;
+      const std::string bytes = std::to_string(limits_.max_header_bytes);
       if (header_lines_ == 0) {
-        reject(HttpError::uri_too_long);
+        reject(HttpError::uri_too_long, "request line over " + bytes + " bytes");
+      } else if (header_lines_ >= limits_.max_header_lines) {
+        reject(
+            HttpError::headers_too_large,
+            "request line and headers over " + std::to_string(limits_.max_header_lines) + " lines");
       } else {
-        reject(HttpError::headers_too_large, "request headers too large or too many");
+        reject(HttpError::headers_too_large, "request line and headers over " + bytes + " bytes");
       }
       return -1;
     }
@@ -337,15 +371,40 @@ ssize_t ConnectionStream::read_raw(char* ptr, size_t size) {
   std::memcpy(ptr, buffer_ + read_pos_, n);
   read_pos_ += n;
   if (phase_ == Phase::headers) {
-    const char before = head_.empty() ? '\0' : head_.back();
-    header_bytes_ += n;
-    head_.append(ptr, n);
-    header_lines_ += static_cast<std::size_t>(std::count(ptr, ptr + n, '\n'));
-    if (has_bare_lf({ptr, n}, before)) {
-      ++counters_.header_bare_lf;
-      reject(HttpError::bad_request,
-             "a line of the request head ends in LF without CR (CRLF needed)");
-      return -1;
+    for (std::size_t i = 0; i < n; ++i) {
+      const char c = ptr[i];
+      const char before = head_.empty() ? '\0' : head_.back();
+      ++header_bytes_;
+      head_ += c;
+      const std::size_t line_limit =
+          header_lines_ == 0 ? kMaxRequestLineBytes : kMaxHeaderLineBytes;
+      if (++line_bytes_ > line_limit) {
+        ++counters_.header_too_large;
+        const std::string over = " over " + std::to_string(line_limit) + " bytes";
+        if (header_lines_ == 0) {
+          reject(HttpError::uri_too_long, "request line" + over);
+        } else {
+          reject(HttpError::headers_too_large, "a header line" + over);
+        }
+        return -1;
+      }
+      if (c == '\n') {
+        if (before != '\r') {
+          ++counters_.header_bare_lf;
+          reject(HttpError::bad_request,
+                 "a line of the request head ends in LF without CR (CRLF needed)");
+          return -1;
+        }
+        ++header_lines_;
+        line_bytes_ = 0;
+      } else if (is_forbidden_control(c)) {
+        ++counters_.header_control;
+        char hex[8];
+        std::snprintf(hex, sizeof hex, "0x%02x", static_cast<unsigned char>(c));
+        reject(HttpError::bad_request,
+               std::string("a control byte (") + hex + ") in the request head");
+        return -1;
+      }
     }
   }
   return static_cast<ssize_t>(n);
@@ -411,6 +470,14 @@ void ConnectionStream::get_remote_ip_and_port(std::string& ip, int& port) const 
   if (::getpeername(fd_, reinterpret_cast<sockaddr*>(&addr), &len) == 0) {
     ip = address_text(addr, port);
   }
+}
+
+std::string ConnectionStream::peer() const {
+  std::string ip;
+  int port = 0;
+  get_remote_ip_and_port(ip, port);
+  if (ip.find(':') != std::string::npos) ip = "[" + ip + "]";
+  return ip + ":" + std::to_string(port);
 }
 
 void ConnectionStream::get_local_ip_and_port(std::string& ip, int& port) const {
@@ -557,7 +624,10 @@ void ConnectionServer::dispatch(std::unique_ptr<Connection> conn) {
   ++counters_.refused_busy;
   const std::string reply = direct_response(HttpError::busy);
   conn->stream.send_direct(reply, std::chrono::milliseconds(100));
-  if (direct_reply_) direct_reply_(http_error(HttpError::busy).status);
+  if (refused_) {
+    const HttpErrorRow& row = http_error(HttpError::busy);
+    refused_({row.status, row.code, conn->stream.peer(), std::string(row.message)});
+  }
   close_connection(std::move(conn), false);
 }
 
@@ -581,29 +651,53 @@ void set_receive_low_water(int fd, std::size_t bytes) {
 bool ConnectionServer::ready_for_worker(Connection& conn) {
   const int fd = conn.stream.fd();
   const std::string_view buffered = conn.stream.buffered();
-  if (buffered.find(kHeaderEnd) != std::string_view::npos) return true;
-  peek_buffer_.resize(limits_.max_header_bytes + kHeaderEnd.size());
+  // At most a whole head and the largest body we take: more is never waited for.
+  peek_buffer_.resize(limits_.max_header_bytes + kHeaderEnd.size() + limits_.max_body_bytes);
   const ssize_t n = ::recv(fd, peek_buffer_.data(), peek_buffer_.size(), MSG_PEEK | MSG_DONTWAIT);
   if (n == 0) return true;  // EOF: the worker reads it and closes
   if (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR) return true;  // error
   const std::size_t kernel_bytes = n > 0 ? static_cast<std::size_t>(n) : 0;
   std::string_view peeked(peek_buffer_.data(), kernel_bytes);
-  // The terminator may straddle the user-space buffer and the socket buffer.
+  // The head (and its body) may straddle the user-space buffer and the socket buffer.
   std::string joined;
   if (!buffered.empty()) {
     joined.reserve(buffered.size() + kernel_bytes);
     joined.append(buffered).append(peeked);
     peeked = joined;
   }
-  if (peeked.find(kHeaderEnd) != std::string_view::npos) return true;
-  if (peeked.size() >= limits_.max_header_bytes) return true;  // the worker answers 414/431
-  if (has_bare_lf(peeked, '\0')) return true;                  // the worker answers 400
-  // Incomplete: wake again only when more than what is there now has arrived.
-  set_receive_low_water(fd, kernel_bytes + 1);
+  const std::size_t head_end =
+      peeked.substr(0, limits_.max_header_bytes + kHeaderEnd.size()).find(kHeaderEnd);
+  std::size_t wanted = 0;  // bytes of socket buffer that would make the request whole
+  if (head_end == std::string_view::npos) {
+    if (peeked.size() >= limits_.max_header_bytes) return true;  // the worker answers 414/431
+    if (head_refused_at_once(peeked)) return true;               // the worker answers 400/414/431
+    wanted = kernel_bytes + 1;                                   // anything more
+  } else {
+    const std::string_view head = peeked.substr(0, head_end + kHeaderEnd.size());
+    if (head_refused_at_once(head)) return true;
+    const BodyFraming framing = body_framing(head, limits_.max_body_bytes);
+    // A refused framing is answered without reading the body: nothing to wait for.
+    if (framing.error || head.size() + framing.length <= peeked.size()) return true;
+    if (!conn.awaiting_body) {
+      // The body's own bound, from the end of the head (as the worker's read of it had).
+      conn.awaiting_body = true;
+      conn.request_deadline = Clock::now() + limits_.read_timeout;
+      // The client waits for this before it sends the body; the router never sends it again
+      // (the Expect header is taken from httplib's request).
+      if (expects_continue(head)) {
+        constexpr std::string_view go_on = "HTTP/1.1 100 Continue\r\n\r\n";
+        conn.stream.send_direct(go_on, std::chrono::milliseconds(50));
+      }
+    }
+    wanted = head.size() + framing.length - buffered.size();
+  }
+  // Incomplete: wake again only once `wanted` bytes are there. A low-water mark of the whole
+  // body also lets the kernel grow the receive buffer (and window) to hold it.
+  set_receive_low_water(fd, wanted);
   conn.raised_lowat = true;
   if (!conn.partial) {
     conn.partial = true;
-    conn.request_deadline = Clock::now() + limits_.header_timeout;
+    if (!conn.awaiting_body) conn.request_deadline = Clock::now() + limits_.header_timeout;
   }
   return false;
 }
@@ -612,12 +706,29 @@ void ConnectionServer::hand_to_worker(std::unique_ptr<Connection> conn) {
   if (conn->raised_lowat) set_receive_low_water(conn->stream.fd(), 1);
   conn->raised_lowat = false;
   conn->partial = false;
+  conn->awaiting_body = false;
   dispatch(std::move(conn));
+}
+
+void ConnectionServer::time_out(std::unique_ptr<Connection> conn) {
+  const std::string reason = conn->awaiting_body ? "request body not received in time"
+                                                 : "request headers not received in time";
+  ++(conn->awaiting_body ? counters_.body_timeout : counters_.header_timeout);
+  const std::string reply = direct_response(HttpError::request_timeout, reason);
+  conn->stream.send_direct(reply, std::chrono::milliseconds(50));
+  if (refused_) {
+    const HttpErrorRow& row = http_error(HttpError::request_timeout);
+    refused_({row.status, row.code, conn->stream.peer(), reason});
+  }
+  close_connection(std::move(conn), false);
 }
 
 void ConnectionServer::accept_ready(std::vector<std::unique_ptr<Connection>>& idle) {
   for (;;) {
-    const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
+    sockaddr_storage peer{};
+    socklen_t peer_len = sizeof peer;
+    const int fd = ::accept4(listen_fd_, reinterpret_cast<sockaddr*>(&peer), &peer_len,
+                             SOCK_NONBLOCK | SOCK_CLOEXEC);
     if (fd < 0) {
       const bool starved =
           errno == EMFILE || errno == ENFILE || errno == ENOBUFS || errno == ENOMEM;
@@ -636,6 +747,14 @@ void ConnectionServer::accept_ready(std::vector<std::unique_ptr<Connection>>& id
         limits_.max_connections) {
       ++counters_.refused_too_many;
       ::close(fd);
+      if (refused_) {
+        int port = 0;
+        std::string ip = address_text(peer, port);
+        if (ip.find(':') != std::string::npos) ip = "[" + ip + "]";
+        refused_({0, "TOO_MANY_CONNECTIONS", ip + ":" + std::to_string(port),
+                  "closed at once: max_connections (" + std::to_string(limits_.max_connections) +
+                      ") are open"});
+      }
       continue;
     }
     const int on = 1;
@@ -677,7 +796,9 @@ void ConnectionServer::run() {
     fds.push_back({wake_fd_, POLLIN, 0});
     auto next_deadline = accepting ? Clock::now() + std::chrono::seconds(60) : accept_paused_until_;
     for (const auto& c : idle) {
-      fds.push_back({c->stream.fd(), POLLIN, 0});
+      // POLLRDHUP: a peer's EOF raises POLLIN whatever the low-water mark, and the peek still
+      // finds the bytes before it, so a request cut short must be told from one still coming.
+      fds.push_back({c->stream.fd(), POLLIN | POLLRDHUP, 0});
       next_deadline = std::min(next_deadline, c->partial ? c->request_deadline : c->idle_deadline);
     }
     const int r = ::poll(fds.data(), fds.size(), poll_timeout_ms(next_deadline));
@@ -691,17 +812,17 @@ void ConnectionServer::run() {
     still_idle.reserve(idle.size());
     for (std::size_t i = 0; i < idle.size(); ++i) {
       Connection& conn = *idle[i];
-      const bool probe = r > 0 && fds[i + 2].revents != 0;
+      const short revents = r > 0 ? fds[i + 2].revents : short{0};
+      const bool probe = revents != 0;
       if (probe && ready_for_worker(conn)) {
         hand_to_worker(std::move(idle[i]));
-      } else if (conn.partial && now >= conn.request_deadline) {
-        // A slowloris: answered here, without ever holding a worker.
-        ++counters_.header_timeout;
-        const std::string reply =
-            direct_response(HttpError::request_timeout, "request headers not received in time");
-        conn.stream.send_direct(reply, std::chrono::milliseconds(50));
-        if (direct_reply_) direct_reply_(http_error(HttpError::request_timeout).status);
+      } else if ((revents & (POLLRDHUP | POLLHUP | POLLERR)) != 0) {
+        // The client closed (or reset) mid-request: the rest can never come, and nobody reads
+        // an answer.
         close_connection(std::move(idle[i]), false);
+      } else if (conn.partial && now >= conn.request_deadline) {
+        // A slowloris or a slow body: answered here, without ever holding a worker.
+        time_out(std::move(idle[i]));
       } else if (!conn.partial && now >= conn.idle_deadline) {
         ++counters_.idle_closed;
         close_connection(std::move(idle[i]), false);
@@ -747,41 +868,43 @@ void ConnectionServer::worker_loop() {
 }
 
 void ConnectionServer::serve_connection(std::unique_ptr<Connection> conn) {
-  for (;;) {
-    conn->stream.begin_request();
-    const bool last = stopping_ || conn->requests + 1 >= limits_.keep_alive_max_requests;
-    bool client_closes = false;
-    bool ok = false;
-    conn->request_parsed = false;
-    const SetupRequest setup = [this, &conn](httplib::Request& req) {
-      conn->request_parsed = true;
-      if (setup_request_) setup_request_(req);
-    };
-    tls_connection = conn.get();
-    try {
-      ok = serve_one_request(conn->stream, last, client_closes, setup);
-    } catch (const std::exception& e) {
-      // Outside routing (e.g. in a content provider): httplib does not catch these.
-      if (error_log_) error_log_(3, std::string("request failed: ") + e.what());
-    } catch (...) {
-      if (error_log_) error_log_(3, "request failed");
-    }
-    tls_connection = nullptr;
-    ++conn->requests;
-    if (conn->stream.rejected() && direct_reply_) direct_reply_(conn->stream.rejected_status());
-    const bool reply_then_close =
-        conn->close_after_reply || conn->stream.rejected() || !conn->request_parsed;
-    if (!ok || last || client_closes || reply_then_close || stopping_) {
-      close_connection(std::move(conn), reply_then_close);
-      return;
-    }
-    if (conn->stream.buffered().find(kHeaderEnd) != std::string_view::npos) {
-      continue;  // a pipelined request is already here; a partial one waits parked
-    }
-    conn->idle_deadline = Clock::now() + limits_.keep_alive_timeout;
-    park(std::move(conn));
+  conn->stream.begin_request();
+  const bool last = stopping_ || conn->requests + 1 >= limits_.keep_alive_max_requests;
+  bool client_closes = false;
+  bool ok = false;
+  conn->request_parsed = false;
+  const SetupRequest setup = [this, &conn](httplib::Request& req) {
+    conn->request_parsed = true;
+    if (setup_request_) setup_request_(req);
+  };
+  tls_connection = conn.get();
+  try {
+    ok = serve_one_request(conn->stream, last, client_closes, setup);
+  } catch (const std::exception& e) {
+    // Outside routing (e.g. in a content provider): httplib does not catch these.
+    if (error_log_) error_log_(3, std::string("request failed: ") + e.what());
+  } catch (...) {
+    if (error_log_) error_log_(3, "request failed");
+  }
+  tls_connection = nullptr;
+  ++conn->requests;
+  if (conn->stream.rejected() && refused_) {
+    refused_({conn->stream.rejected_status(), conn->stream.rejected_code(), conn->stream.peer(),
+              conn->stream.rejected_reason()});
+  }
+  // httplib's own judgement compares "close" and "Keep-Alive" exactly; connection options
+  // are case-insensitive.
+  if (conn->request_parsed) client_closes = asks_to_close(conn->stream.head());
+  const bool reply_then_close =
+      conn->close_after_reply || conn->stream.rejected() || !conn->request_parsed;
+  if (!ok || last || client_closes || reply_then_close || stopping_) {
+    close_connection(std::move(conn), reply_then_close);
     return;
   }
+  // Back to the poll thread even with the next request buffered: it is handed on only once
+  // whole, body included, as any other.
+  conn->idle_deadline = Clock::now() + limits_.keep_alive_timeout;
+  park(std::move(conn));
 }
 
 }  // namespace magcal::web::detail

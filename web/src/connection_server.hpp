@@ -5,10 +5,12 @@
 // are read into memory with no size bound and no total deadline, and chunked or length-less
 // request bodies bypass the payload limit. So this layer owns the sockets:
 //  - one poll() thread accepts and parks connections; a connection goes to a worker only once its
-//    request line and headers are complete in the socket buffer (peeked with MSG_PEEK, woken by
-//    SO_RCVLOWAT as more arrives), so idle and slowloris connections cost no worker;
+//    request line, headers and body (as its Content-Length frames it, within the body limit) are
+//    complete in the socket buffer (peeked with MSG_PEEK, woken by SO_RCVLOWAT as more arrives),
+//    so idle, slowloris and slow-body connections cost no worker;
 //  - ConnectionStream (the httplib::Stream handed to process_request) caps the request line and
-//    headers in bytes and lines and gives them one total deadline, answering 414/431/408 itself,
+//    headers in bytes and lines (each line, and all together), refuses control bytes in them and
+//    gives them one total deadline, answering 400/414/431/408 itself,
 //    and keeps Range header lines from httplib, which would act on them before any hook of ours;
 //  - request bodies are read by the router through read_body(), never by httplib.
 //
@@ -52,12 +54,19 @@ namespace magcal::web::detail {
 
 using Clock = std::chrono::steady_clock;
 
+// The line limits httplib 0.11.4 was compiled with: it refuses a longer request line with a bare
+// 414 and a longer header line as a malformed request (400), before our limits. The stream
+// refuses such a line first, saying which limit. A line counts with its CRLF.
+constexpr std::size_t kMaxRequestLineBytes = CPPHTTPLIB_REQUEST_URI_MAX_LENGTH;
+constexpr std::size_t kMaxHeaderLineBytes = CPPHTTPLIB_HEADER_MAX_LENGTH;
+
 struct ConnectionLimits {
   std::size_t worker_threads = 8;
   std::size_t max_connections = 256;
   std::size_t max_queued = 256;  // connections waiting for a worker; more get 503
   std::size_t max_header_bytes = 16 * 1024;
   std::size_t max_header_lines = 100;
+  std::size_t max_body_bytes = 64 * 1024;  // a body up to this is held for before a worker
   std::size_t keep_alive_max_requests = 100;
   std::chrono::milliseconds header_timeout{5000};  // whole request line + headers
   std::chrono::milliseconds read_timeout{5000};    // each read of a body
@@ -74,6 +83,8 @@ struct ConnectionCounters {
   std::atomic<std::uint64_t> header_too_large{0};  // 414/431 answered by the stream
   std::atomic<std::uint64_t> header_timeout{0};    // 408 answered by the stream
   std::atomic<std::uint64_t> header_bare_lf{0};    // 400 answered by the stream
+  std::atomic<std::uint64_t> header_control{0};    // 400: a control byte in the head
+  std::atomic<std::uint64_t> body_timeout{0};      // 408: the body did not arrive in time
   std::atomic<std::uint64_t> idle_closed{0};       // keep-alive timeout
   // accept() failed for lack of descriptors or kernel memory: the listener rests 100 ms
   std::atomic<std::uint64_t> accept_pauses{0};
@@ -153,6 +164,10 @@ class ConnectionStream final : public httplib::Stream {
   // True once the stream has answered (400/414/431/408) and the connection is to be closed.
   bool rejected() const { return rejected_status_ != 0; }
   int rejected_status() const { return rejected_status_; }
+  std::string_view rejected_code() const { return rejected_code_; }
+  const std::string& rejected_reason() const { return rejected_reason_; }
+  // "127.0.0.1:41234", for log lines.
+  std::string peer() const;
   int fd() const { return fd_; }
 
  private:
@@ -178,7 +193,8 @@ class ConnectionStream final : public httplib::Stream {
   Clock::time_point header_deadline_;
   std::size_t header_bytes_ = 0;  // consumed in this request's header phase
   std::size_t header_lines_ = 0;
-  std::string head_;  // what this request's header phase read (at most max_header_bytes)
+  std::size_t line_bytes_ = 0;  // of the line being read, so far
+  std::string head_;            // what this request's header phase read (at most max_header_bytes)
   // Range header lines never reach httplib: 0.11.4 parses Range before any hook of ours, then
   // slices the reply or answers a malformed one 416, and we ignore Range. A header line's first
   // bytes are held while they may still spell "Range:"; such a line is dropped whole.
@@ -192,6 +208,8 @@ class ConnectionStream final : public httplib::Stream {
   std::string held_;
   std::string released_;     // bytes of the head httplib has not read yet
   int rejected_status_ = 0;  // the status the stream answered with, 0 = none
+  std::string_view rejected_code_;
+  std::string rejected_reason_;
   std::optional<Clock::time_point> reply_deadline_;  // from the reply's first write
   bool unbounded_reply_ = false;
   std::chrono::milliseconds stall_timeout_{};  // of this request's reply (write_timeout or longer)
@@ -214,6 +232,7 @@ struct Connection {
   bool request_parsed = false;
   Clock::time_point idle_deadline;     // while parked with nothing received: close then
   bool partial = false;                // parked with part of a request received
+  bool awaiting_body = false;          // partial: the head is in, its body is not yet
   Clock::time_point request_deadline;  // while partial: 408 then
   bool raised_lowat = false;           // SO_RCVLOWAT is above 1
 };
@@ -222,8 +241,15 @@ struct Connection {
 class ConnectionServer : public HttplibCore {
  public:
   using SetupRequest = HttplibCore::SetupRequest;
-  // Called for replies the layer writes itself (408/414/431/503) — for the HTTP counters.
-  using DirectReply = std::function<void(int status)>;
+  // A request the layer refused with a reply of its own (400/408/414/431/503), or a connection
+  // it closed unanswered (status 0): for the HTTP counters and the log.
+  struct Refusal {
+    int status;
+    std::string_view code;  // the error code of the reply, or what the closed connection was
+    std::string peer;
+    std::string reason;
+  };
+  using RefusalObserver = std::function<void(const Refusal&)>;
 
   explicit ConnectionServer(ConnectionLimits limits);
   ~ConnectionServer() override;
@@ -238,7 +264,7 @@ class ConnectionServer : public HttplibCore {
   bool stopping() const { return stopping_.load(); }
 
   void set_setup_request(SetupRequest fn) { setup_request_ = std::move(fn); }
-  void set_direct_reply_observer(DirectReply fn) { direct_reply_ = std::move(fn); }
+  void set_refusal_observer(RefusalObserver fn) { refused_ = std::move(fn); }
   // Lines about requests that failed outside routing and replies reset (ServerOptions::log),
   // with their syslog priority.
   void set_error_log(std::function<void(int priority, const std::string& line)> fn) {
@@ -260,11 +286,14 @@ class ConnectionServer : public HttplibCore {
   void dispatch(std::unique_ptr<Connection> conn);
   void close_connection(std::unique_ptr<Connection> conn, bool linger);
   void accept_ready(std::vector<std::unique_ptr<Connection>>& idle);
-  // Poll thread: true when the connection is ready for a worker (headers complete, too big, EOF
-  // or error); otherwise it stays parked, woken again when more bytes than now have arrived.
+  // Poll thread: true when the connection is ready for a worker (head and body complete, a head
+  // the stream refuses, EOF or error); otherwise it stays parked, woken again when more bytes
+  // than now (or the rest of the body) have arrived.
   bool ready_for_worker(Connection& conn);
   void hand_to_worker(std::unique_ptr<Connection> conn);  // resets the parking state, dispatches
   void wake();
+  // Poll thread: answers a parked request itself (408) and closes its connection.
+  void time_out(std::unique_ptr<Connection> conn);
 
   ConnectionLimits limits_;
   ConnectionCounters counters_;
@@ -275,7 +304,7 @@ class ConnectionServer : public HttplibCore {
   std::string peek_buffer_;                  // poll thread only
   Clock::time_point accept_paused_until_{};  // out of descriptors: accept again after this
   SetupRequest setup_request_;
-  DirectReply direct_reply_;
+  RefusalObserver refused_;
   std::function<void(int priority, const std::string& line)> error_log_;
 
   std::mutex mutex_;

@@ -11,7 +11,9 @@
 #include <cstdint>
 #include <cstdio>
 #include <exception>
+#include <iterator>
 #include <limits>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -30,6 +32,7 @@
 #include "magcal/web/prometheus.hpp"
 #include "magcal/web/routes.hpp"
 #include "magcal/web/service.hpp"
+#include "request_head.hpp"
 #include "security_headers.hpp"
 #include "static_assets.hpp"
 
@@ -95,50 +98,15 @@ Reply error_reply(HttpError error, const std::string& message) {
   return magcal::web::error_reply(row.status, std::string(row.code), message);
 }
 
-// What to do with a request's body, decided from its headers alone (before any body byte is read).
-struct BodyCheck {
-  std::optional<HttpError> error;  // none: acceptable
-  std::string message;
-  std::size_t length = 0;  // bytes to read
-};
+using detail::BodyFraming;
+using detail::equal_ignoring_case;
+using detail::for_each_header_line;
 
-BodyCheck check_body(const Request& req, std::size_t max_body_bytes) {
-  BodyCheck check;
-  if (req.has_header("Transfer-Encoding")) {
-    // Chunked bodies bypass httplib 0.11.4's size limit; a Content-Length is required instead.
-    // Any coding is refused (identity too, which RFC 9112 no longer defines): with both headers
-    // a proxy may frame the body otherwise than we do.
-    return {HttpError::length_required,
-            "a request body with Transfer-Encoding (chunked or any other) is not accepted; send "
-            "Content-Length alone",
-            0};
-  }
-  const std::string encoding = req.get_header_value("Content-Encoding");
-  if (!encoding.empty() && encoding != "identity") {
-    return {HttpError::unsupported_media_type, "compressed request bodies are not accepted", 0};
-  }
-  if (!req.has_header("Content-Length")) return check;  // no body (RFC 9112 §6.3)
-  if (req.get_header_value_count("Content-Length") != 1) {
-    return {HttpError::bad_request, "more than one Content-Length", 0};
-  }
-  const std::string text = req.get_header_value("Content-Length");
-  std::size_t length = 0;
-  if (text.empty() || text.size() > 19 ||
-      !std::all_of(text.begin(), text.end(), [](char c) { return c >= '0' && c <= '9'; })) {
-    return {HttpError::bad_request, "invalid Content-Length", 0};
-  }
-  for (char c : text) length = length * 10 + static_cast<std::size_t>(c - '0');
-  if (length > max_body_bytes) {
-    return {HttpError::payload_too_large,
-            "request body of " + text + " bytes exceeds the limit of " +
-                std::to_string(max_body_bytes) + " bytes",
-            0};
-  }
-  if (length > 0 && req.method != "POST") {
-    return {HttpError::bad_request, req.method + " requests take no body", 0};
-  }
-  check.length = length;
-  return check;
+// The framing of a request's body, read from its head as received: httplib drops a header line
+// with an empty value, so "Content-Length:" would look absent to its parsed headers.
+BodyFraming check_body(detail::Connection* conn, std::size_t max_body_bytes) {
+  return detail::body_framing(conn != nullptr ? conn->stream.head() : std::string_view{},
+                              max_body_bytes);
 }
 
 // Nesting depth of a JSON text, strings skipped (nlohmann's values are freed recursively).
@@ -400,22 +368,6 @@ bool valid_host_header(std::string_view host) {
          std::all_of(port.begin(), port.end(), [](char c) { return c >= '0' && c <= '9'; });
 }
 
-// Calls f(line) for each header line of a request head (the request line and the blank line
-// that ends the head excluded), its CRLF cut off. Lone LFs never get here (the stream refuses
-// them), so lines are split at LF and a CR before it is dropped.
-template <typename F>
-void for_each_header_line(std::string_view head, F&& f) {
-  std::size_t end = head.find('\n');  // past the request line
-  while (end != std::string_view::npos) {
-    const std::size_t start = end + 1;
-    end = head.find('\n', start);
-    std::string_view line = head.substr(start, end == std::string_view::npos ? end : end - start);
-    if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
-    if (line.empty()) return;  // the blank line that ends the headers
-    f(line);
-  }
-}
-
 // What is wrong with the header lines of a request head that httplib 0.11.4 passes over
 // without a word, or empty. It skips a line without a colon, and so a folded continuation line
 // (obs-fold, which RFC 9112 §5.2 lets a server refuse with 400): a proxy in front that unfolds
@@ -469,13 +421,6 @@ std::optional<std::size_t> sample_index(const Request& req, const char* name) {
   return static_cast<std::size_t>(value);
 }
 
-bool equal_ignoring_case(std::string_view a, std::string_view b) {
-  return a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin(), [](char x, char y) {
-           return std::tolower(static_cast<unsigned char>(x)) ==
-                  std::tolower(static_cast<unsigned char>(y));
-         });
-}
-
 // httplib 0.11.4 drops a header line with an empty value ("Origin:"), but the cross-site check
 // must see that one was sent: those of the headers it reads are put back, empty, from the head.
 void restore_empty_headers(std::string_view head, Request& req) {
@@ -493,6 +438,77 @@ void restore_empty_headers(std::string_view head, Request& req) {
     }
   });
 }
+
+// The errors by which the layer refuses a request for what it is (its framing, head, token,
+// origin, pace) rather than answering it: each is logged (RefusalLog).
+constexpr HttpError kRefusals[] = {
+    HttpError::bad_request,       HttpError::unauthorized,
+    HttpError::forbidden,         HttpError::request_timeout,
+    HttpError::length_required,   HttpError::payload_too_large,
+    HttpError::uri_too_long,      HttpError::unsupported_media_type,
+    HttpError::headers_too_large, HttpError::busy,
+};
+
+// The code and message of a routed reply that is one of kRefusals, or nullopt.
+std::optional<std::pair<std::string, std::string>> refusal_of(const Response& res) {
+  const bool refusal_status =
+      std::any_of(std::begin(kRefusals), std::end(kRefusals),
+                  [&](HttpError e) { return http_error(e).status == res.status; });
+  if (!refusal_status || detail::reply_is_streamed(res)) return std::nullopt;
+  const nlohmann::json body = nlohmann::json::parse(res.body, nullptr, false);
+  if (!body.is_object() || !body.contains("error") || !body["error"].is_object()) {
+    return std::nullopt;
+  }
+  const std::string code = body["error"].value("code", "");
+  const std::string message = body["error"].value("message", "");
+  for (const HttpError e : kRefusals) {
+    if (http_error(e).status == res.status && http_error(e).code == code) {
+      return std::make_pair(code, message);
+    }
+  }
+  return std::nullopt;
+}
+
+// Lines about refused requests and connections, per kind (status and code): the first at once,
+// then, at most once a minute, how many more came and the latest; so a flood of them (a client
+// retrying a wrong token, a slowloris) costs the journal a line a minute. A count is written
+// when a refusal of its kind comes a minute or more after the last line of that kind.
+class RefusalLog {
+ public:
+  using Clock = std::chrono::steady_clock;
+  static constexpr std::chrono::seconds kWindow{60};
+
+  // Returns the line to log for this refusal, or nullopt while it is only counted.
+  std::optional<std::string> note(const std::string& kind, const std::string& peer,
+                                  const std::string& reason) {
+    const auto now = Clock::now();
+    const std::string what = "from " + peer + ": " + reason;
+    std::lock_guard lock(mutex_);
+    auto [it, first] = kinds_.try_emplace(kind);
+    Kind& k = it->second;
+    if (first) {
+      k.since = now;
+      return "refused " + kind + " " + what;
+    }
+    ++k.unlogged;
+    if (now - k.since < kWindow) return std::nullopt;
+    const auto seconds = std::chrono::duration_cast<std::chrono::seconds>(now - k.since).count();
+    std::string line = "refused " + kind + " " + std::to_string(k.unlogged) + " more time" +
+                       (k.unlogged == 1 ? "" : "s") + " in the last " + std::to_string(seconds) +
+                       " s, the latest " + what;
+    k.unlogged = 0;
+    k.since = now;
+    return line;
+  }
+
+ private:
+  struct Kind {
+    Clock::time_point since;  // of the last line of this kind
+    std::uint64_t unlogged = 0;
+  };
+  std::mutex mutex_;
+  std::map<std::string, Kind> kinds_;  // a handful: one per status and code
+};
 
 // This reply is the connection's last: ConnectionServer closes after it, and its headers say so.
 void close_after_reply(const Request& req, detail::Connection* conn) {
@@ -521,6 +537,7 @@ struct HttpServer::Impl {
     limits.max_queued = std::max<std::size_t>(o.max_connections, 1);
     limits.max_header_bytes = o.max_header_bytes;
     limits.max_header_lines = o.max_header_lines;
+    limits.max_body_bytes = o.max_body_bytes;
     limits.keep_alive_max_requests = std::max<std::size_t>(o.keep_alive_max_requests, 1);
     limits.header_timeout = o.read_timeout;
     limits.read_timeout = o.read_timeout;
@@ -536,7 +553,7 @@ struct HttpServer::Impl {
   bool accept_well_formed(const Request& req, Response& res, detail::Connection* conn) const;
   bool admitted(const Route& found, const Request& req, Response& res) const;     // token, origin
   bool check_route(const Route& found, const Request& req, Response& res) const;  // 404/405/400
-  std::optional<nlohmann::json> read_json_body(const Request& req, const BodyCheck& check,
+  std::optional<nlohmann::json> read_json_body(const Request& req, const BodyFraming& check,
                                                detail::Connection* conn, Response& res) const;
   void serve_api(RouteId id, const Route& route, const Request& req, Response& res,
                  const nlohmann::json& body);
@@ -556,6 +573,14 @@ struct HttpServer::Impl {
     else
       std::fprintf(stderr, "<%d>magcal-web: %s\n", priority, line.c_str());
   }
+  // A refused request or connection: counted by status, logged through refusals (notice).
+  void refused(int status, std::string_view code, const std::string& peer,
+               const std::string& reason) {
+    count(status);
+    const std::string kind =
+        (status != 0 ? std::to_string(status) + " " : std::string()) + std::string(code);
+    if (auto line = refusals.note(kind, peer, printable(reason))) log(5, *line);
+  }
   void count(int status) {
     if (status >= 100 && status < static_cast<int>(status_counts.size())) {
       ++status_counts[static_cast<std::size_t>(status)];
@@ -570,6 +595,7 @@ struct HttpServer::Impl {
   std::size_t max_bulk = 1;
   std::atomic<std::size_t> active_bulk{0};  // bulk replies being made or written
   std::array<std::atomic<std::uint64_t>, 600> status_counts{};
+  RefusalLog refusals;
   int port = -1;
 
   // Guards the value of options.token (replaced by set_token on a reload); whether there is a
@@ -594,30 +620,24 @@ void HttpServer::Impl::configure() {
       1, std::chrono::duration_cast<std::chrono::seconds>(options.keep_alive_timeout).count()));
 
   server.set_setup_request([this](Request& req) {
-    if (auto* conn = detail::ConnectionServer::current_connection()) {
-      restore_empty_headers(conn->stream.head(), req);
-    }
+    auto* conn = detail::ConnectionServer::current_connection();
+    if (conn != nullptr) restore_empty_headers(conn->stream.head(), req);
     // A body we will not read must not be taken for the next request: close after the reply.
-    if (check_body(req, options.max_body_bytes).error) {
-      close_after_reply(req, detail::ConnectionServer::current_connection());
+    if (check_body(conn, options.max_body_bytes).error) close_after_reply(req, conn);
+    // httplib compares "close" and (for HTTP/1.0) "Keep-Alive" exactly, but would say
+    // Keep-Alive in the reply; options are case-insensitive.
+    if (conn != nullptr && detail::asks_to_close(conn->stream.head())) {
+      close_after_reply(req, conn);
     }
-    // httplib closes an HTTP/1.0 connection unless the request says "Connection: Keep-Alive"
-    // (in that case exactly), but would say Keep-Alive in the reply.
-    if (req.version == "HTTP/1.0" && req.get_header_value("Connection") != "Keep-Alive") {
-      close_after_reply(req, detail::ConnectionServer::current_connection());
-    }
+    // The poll thread sent "100 Continue" before the body it waited for; httplib would send
+    // it again, after the body.
+    req.headers.erase("Expect");
     // Nothing is compressed. httplib 0.11.4 compresses whenever the request accepts it, with
     // brotli at quality 11 if the client offers "br" (every browser does): measured 2.9 s of
     // CPU for a 1.5 MB /samples, so the page refreshing a 10-minute session every 3 s kept a
     // core busy. A rig's link is fast and its CPU is for the sensor; /events must not be
     // buffered by a compressor either.
     req.headers.erase("Accept-Encoding");
-  });
-  server.set_expect_100_continue_handler([this](const Request& req, Response& res) {
-    const BodyCheck check = check_body(req, options.max_body_bytes);
-    if (!check.error) return 100;
-    set_error(res, *check.error, check.message);
-    return http_error(*check.error).status;
   });
   server.set_pre_routing_handler(
       [this](const Request& req, Response& res) { return route(req, res); });
@@ -650,13 +670,25 @@ void HttpServer::Impl::configure() {
     set_error(res, HttpError::internal);
   });
   server.set_logger([this](const Request& req, const Response& res) {
-    count(res.status);
+    auto* conn = detail::ConnectionServer::current_connection();
+    // The stream answered this request itself; httplib's reply to the read that failed never
+    // reached the client, and the refusal observer counts and logs the stream's.
+    if (conn != nullptr && conn->stream.rejected()) return;
+    if (const auto refusal = refusal_of(res)) {
+      // From the socket: httplib fills req.remote_addr only for a request it could parse.
+      refused(res.status, refusal->first, conn != nullptr ? conn->stream.peer() : "unknown",
+              refusal->second);
+    } else {
+      count(res.status);
+    }
     if (options.access_log) {
       log(7, printable(req.remote_addr) + " " + printable(req.method) + " " + printable(req.path) +
                  " " + std::to_string(res.status));
     }
   });
-  server.set_direct_reply_observer([this](int status) { count(status); });
+  server.set_refusal_observer([this](const detail::ConnectionServer::Refusal& r) {
+    refused(r.status, r.code, r.peer, r.reason);
+  });
   server.set_error_log(
       [this](int priority, const std::string& line) { log(priority, printable(line)); });
 }
@@ -765,7 +797,7 @@ HandlerResponse HttpServer::Impl::route(const Request& req, Response& res) {
   if (req.method == "HEAD") res.set_header("Accept-Ranges", "none");
   if (!accept_well_formed(req, res, conn)) return HandlerResponse::Handled;
   const Route found = resolve(req.path);
-  const BodyCheck body_check = check_body(req, options.max_body_bytes);
+  const BodyFraming body_check = check_body(conn, options.max_body_bytes);
   if (body_check.error) {
     set_error(res, *body_check.error, body_check.message);
     return HandlerResponse::Handled;
@@ -829,7 +861,7 @@ bool HttpServer::Impl::check_route(const Route& found, const Request& req, Respo
 }
 
 std::optional<nlohmann::json> HttpServer::Impl::read_json_body(const Request& req,
-                                                               const BodyCheck& check,
+                                                               const BodyFraming& check,
                                                                detail::Connection* conn,
                                                                Response& res) const {
   if (check.length == 0) return nlohmann::json();  // null when empty
@@ -1076,6 +1108,10 @@ std::string HttpServer::Impl::http_metrics() const {
   out.sample("http_header_rejects_total", "reason=\"too_large\"", c.header_too_large.load());
   out.sample("http_header_rejects_total", "reason=\"timeout\"", c.header_timeout.load());
   out.sample("http_header_rejects_total", "reason=\"bare_lf\"", c.header_bare_lf.load());
+  out.sample("http_header_rejects_total", "reason=\"control_byte\"", c.header_control.load());
+  out.metric("http_body_timeouts_total", "counter",
+             "Requests whose body did not arrive within read_timeout (408).",
+             c.body_timeout.load());
   out.metric("http_idle_closed_total", "counter", "Keep-alive connections closed when idle.",
              c.idle_closed.load());
   out.metric("http_accept_pauses_total", "counter",
