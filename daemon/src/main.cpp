@@ -270,6 +270,8 @@ magcal::web::ServerOptions server_options_of(const Options& options,
   server_options.token = token;
   server_options.token_ways = kTokenWays;
   server_options.download_stall_timeout = options.download_stall_timeout;
+  // One debug line per request; --log-level debug shows them (reloadable, so always made).
+  server_options.access_log = true;
   // The HTTP layer's lines obey --log-level like ours (its priorities are syslog's, as ours).
   server_options.log = [](int priority, const std::string& line) {
     log::write(static_cast<LogLevel>(std::clamp(priority, 3, 7)), "http: " + line);
