@@ -459,8 +459,13 @@ std::optional<std::pair<std::string, std::string>> refusal_of(const Response& re
   if (!body.is_object() || !body.contains("error") || !body["error"].is_object()) {
     return std::nullopt;
   }
-  const std::string code = body["error"].value("code", "");
-  const std::string message = body["error"].value("message", "");
+  const nlohmann::json& error = body["error"];
+  const auto text = [&error](const char* key) {
+    return error.contains(key) && error[key].is_string() ? error[key].get<std::string>()
+                                                         : std::string();
+  };
+  const std::string code = text("code");
+  const std::string message = text("message");
   for (const HttpError e : kRefusals) {
     if (http_error(e).status == res.status && http_error(e).code == code) {
       return std::make_pair(code, message);
