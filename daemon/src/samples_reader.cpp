@@ -51,10 +51,18 @@ bool is_samples_header(std::string_view line) {
          unit_named(2, line.substr(second + 1));
 }
 
+// The unit a header names for all three columns ("x_uT,y_uT,z_uT"); nullopt for "x,y,z".
+std::optional<Unit> unit_of_header(std::string_view line) {
+  const auto first = parse_axis_column(line.substr(0, line.find(',')));
+  if (!first || line != axis_columns_header(first->unit)) return std::nullopt;
+  return first->unit;
+}
+
 }  // namespace
 
 SamplesReader::SamplesReader(const std::filesystem::path& path) : path_(path) {
-  input::OpenedFile opened = input::open_regular_file(path.string());
+  // A symlink is refused, as the writes refuse one: it would serve another file as this one.
+  input::OpenedFile opened = input::open_regular_file(path.string(), input::Links::refuse);
   switch (opened.status) {
     case input::OpenStatus::opened:
       fd_ = opened.fd.release();
@@ -69,6 +77,10 @@ SamplesReader::SamplesReader(const std::filesystem::path& path) : path_(path) {
       break;
     case input::OpenStatus::error:
       break;
+  }
+  if (opened.symlink) {
+    error_ = "refusing to follow the symlink " + path.string();
+    return;
   }
   error_ = "cannot read " + path.string() + ": " +
            (opened.error_number != 0 ? std::strerror(opened.error_number) : "not a regular file");
@@ -115,7 +127,10 @@ SamplesReader::Line SamplesReader::next(Eigen::Vector3d& sample) {
       complete_bytes_ += skipped + length + 1;
       const bool first = std::exchange(first_line_, false);
       if (skipped > 0) return Line::bad;
-      if (first && is_samples_header(std::string_view(begin, length))) return Line::header;
+      if (first && is_samples_header(std::string_view(begin, length))) {
+        header_unit_ = unit_of_header(std::string_view(begin, length));
+        return Line::header;
+      }
       return parse_line(begin, newline, sample) ? Line::sample : Line::bad;
     }
     if (!fill()) {

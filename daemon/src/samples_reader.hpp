@@ -14,6 +14,8 @@
 
 #include <Eigen/Core>
 
+#include "magcal/units.hpp"
+
 namespace magcal::daemon::storage {
 
 class SamplesReader {
@@ -29,7 +31,8 @@ class SamplesReader {
   };
 
   // Opens `path` with input::open_regular_file, as read_state_file does: O_NONBLOCK, so a FIFO
-  // planted there cannot block the open, and only a regular file is read. is_open() false:
+  // planted there cannot block the open, O_NOFOLLOW, so a symlink is refused (not_a_file(),
+  // "refusing to follow the symlink PATH"), and only a regular file is read. is_open() false:
   // exists(), not_a_file(), error().
   explicit SamplesReader(const std::filesystem::path& path);
   ~SamplesReader();
@@ -42,6 +45,9 @@ class SamplesReader {
   const std::optional<std::string>& error() const { return error_; }  // "cannot read PATH: why"
 
   Line next(Eigen::Vector3d& sample);
+  // The unit the header line named for its columns, once next() returned it; nullopt for
+  // "x,y,z" or before.
+  std::optional<Unit> header_unit() const { return header_unit_; }
   // Bytes of the file up to the end of the last complete line next() returned.
   std::size_t complete_bytes() const { return complete_bytes_; }
   // Where that line begins in the file.
@@ -73,6 +79,7 @@ class SamplesReader {
   std::size_t end_ = 0;
   bool at_eof_ = false;
   bool first_line_ = true;
+  std::optional<Unit> header_unit_;
   std::size_t complete_bytes_ = 0;
   std::size_t line_begin_ = 0;
   struct stat opened_ {};  // fstat() at the open

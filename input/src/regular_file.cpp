@@ -24,11 +24,15 @@ int FileDescriptor::release() {
   return std::exchange(fd_, -1);
 }
 
-OpenedFile open_regular_file(const std::string& path) {
+OpenedFile open_regular_file(const std::string& path, Links links) {
   OpenedFile file;
-  FileDescriptor fd(::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_NOCTTY | O_CLOEXEC));
+  const int no_follow = links == Links::refuse ? O_NOFOLLOW : 0;
+  FileDescriptor fd(::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_NOCTTY | O_CLOEXEC | no_follow));
   if (!fd.valid()) {
     file.error_number = errno;
+    struct stat link {};
+    file.symlink = no_follow != 0 && file.error_number == ELOOP &&
+                   ::lstat(path.c_str(), &link) == 0 && S_ISLNK(link.st_mode);
     file.status = file.error_number == ENOENT || file.error_number == ENOTDIR ? OpenStatus::missing
                   : file.error_number == ELOOP ? OpenStatus::not_regular
                                                : OpenStatus::error;

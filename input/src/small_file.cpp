@@ -37,8 +37,9 @@ SmallFileRead failed(SmallFileStatus status, int error_number, std::string messa
 
 }  // namespace
 
-SmallFileRead read_file(const std::string& path, std::optional<std::size_t> max_bytes) {
-  const OpenedFile opened = open_regular_file(path);
+SmallFileRead read_file(const std::string& path, std::optional<std::size_t> max_bytes,
+                        Links links) {
+  const OpenedFile opened = open_regular_file(path, links);
   const struct stat& info = opened.info;
   const auto refused = [&](SmallFileStatus status, std::string message) {
     SmallFileRead result = failed(status, 0, std::move(message));
@@ -56,6 +57,12 @@ SmallFileRead read_file(const std::string& path, std::optional<std::size_t> max_
     case OpenStatus::missing:
       return cannot(SmallFileStatus::missing, "open");
     case OpenStatus::not_regular:
+      if (opened.symlink) {
+        SmallFileRead result = failed(SmallFileStatus::not_regular, opened.error_number,
+                                      "refusing to follow the symlink " + path);
+        result.symlink = true;
+        return result;
+      }
       if (opened.error_number != 0) return cannot(SmallFileStatus::not_regular, "open");  // ELOOP
       return refused(SmallFileStatus::not_regular,
                      path + ": not a regular file (" + kind_of(info.st_mode) + ")");

@@ -43,12 +43,18 @@ struct OpenedFile {
   struct stat info {};       // the descriptor's fstat; zero when open() failed
   int error_number = 0;      // errno of missing and error, ELOOP of a loop
   bool stat_failed = false;  // the error was fstat's, the file opened
+  bool symlink = false;      // not_regular: a symlink, refused (Links::refuse)
   bool ok() const { return status == OpenStatus::opened; }
 };
 
+// Whether the path's last component may be a symlink. magcald's state dir refuses one on reads
+// as its writes do (a planted link would serve another file as a session's).
+enum class Links { follow, refuse };
+
 // Opens `path` read-only with O_NONBLOCK (a FIFO's open returns at once; a regular file reads
-// as usual), O_NOCTTY and O_CLOEXEC, following symlinks, and keeps the descriptor only when it
-// is a regular file. Never throws.
-OpenedFile open_regular_file(const std::string& path);
+// as usual), O_NOCTTY and O_CLOEXEC, following symlinks unless `links` refuses them (then
+// O_NOFOLLOW: a symlink is not_regular with `symlink` set), and keeps the descriptor only when
+// it is a regular file. Never throws.
+OpenedFile open_regular_file(const std::string& path, Links links = Links::follow);
 
 }  // namespace magcal::input

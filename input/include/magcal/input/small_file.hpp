@@ -4,6 +4,8 @@
 // a directory would read as empty. Only a regular file is read, within a bound when one is set.
 #pragma once
 
+#include "magcal/input/regular_file.hpp"
+
 #include <sys/types.h>
 #include <cstddef>
 #include <optional>
@@ -28,13 +30,16 @@ struct SmallFileRead {
   mode_t mode = 0;       // st_mode of the file (fstat of the descriptor, so no race); 0 unopened
   int error_number = 0;  // errno of missing and error, ELOOP of a loop
   std::string message;   // one line naming the path ("PATH: not a regular file (a FIFO)"), or ""
+  bool symlink = false;  // not_regular: a symlink that `links` refused
   bool ok() const { return status == SmallFileStatus::read; }
 };
 
-// Opens `path` with O_NONBLOCK (a FIFO's open returns at once), follows symlinks, and reads it
-// when it is a regular file of at most `max_bytes` (none: any size; checked on the bytes read, so
-// a file growing meanwhile is caught). Never throws for the file's sake.
-SmallFileRead read_file(const std::string& path, std::optional<std::size_t> max_bytes);
+// Opens `path` with O_NONBLOCK (a FIFO's open returns at once), follows symlinks unless `links`
+// refuses them, and reads it when it is a regular file of at most `max_bytes` (none: any size;
+// checked on the bytes read, so a file growing meanwhile is caught). Never throws for the
+// file's sake.
+SmallFileRead read_file(const std::string& path, std::optional<std::size_t> max_bytes,
+                        Links links = Links::follow);
 
 // Why a small file was not read: SmallFileRead::message.
 class SmallFileError : public std::runtime_error {
