@@ -49,6 +49,12 @@ const json& unit_table_json() {
   return table;
 }
 
+// 409 SAMPLES_UNAVAILABLE: session `id`'s samples file does not hold its samples, `why`.
+Reply samples_unavailable(const std::string& id, const std::string& why) {
+  return api_error(409, ApiError::samples_unavailable,
+                   "the samples of session '" + id + "' cannot be read: " + why);
+}
+
 // Rejects keys the endpoint does not know: a typo must not silently mean "default".
 std::optional<Reply> unknown_key(const json& body, std::initializer_list<const char*> known) {
   for (const auto& [key, value] : body.items()) {
@@ -184,6 +190,8 @@ Reply DaemonService::fit(const json& body) {
   auto snapshot = store_.snapshot();
   if (!snapshot)
     return api_error(409, ApiError::no_session, "there is no session to fit; POST /start first");
+  if (snapshot->unavailable)
+    return samples_unavailable(snapshot->session_id, *snapshot->unavailable);
   Reply reply = fit_snapshot(request, options, limits, *snapshot);
   // GET /result says why the newest session has no fit rather than serve an older one's.
   if (reply.status != 200 && reply.body.contains("error"))
@@ -292,15 +300,15 @@ Reply DaemonService::verify(const json& body) {
     if (!store_.session_json(id))
       return api_error(404, ApiError::no_such_session, "no session '" + id + "'");
     auto loaded = store_.session_samples(id);
-    if (const auto* why = std::get_if<std::string>(&loaded))
-      return api_error(409, ApiError::samples_unavailable,
-                       "the samples of session '" + id + "' cannot be read: " + *why);
+    if (const auto* why = std::get_if<std::string>(&loaded)) return samples_unavailable(id, *why);
     snapshot = std::move(std::get<FitSnapshot>(loaded));
   } else {
     snapshot = store_.snapshot();
     if (!snapshot)
       return api_error(409, ApiError::no_session,
                        "there is no session to verify; POST /start first");
+    if (snapshot->unavailable)
+      return samples_unavailable(snapshot->session_id, *snapshot->unavailable);
   }
   if (auto error = match_units(stored, *snapshot)) return *error;
   const fit::VerificationOutcome outcome = fit::verify_calibration(
@@ -528,6 +536,7 @@ Reply DaemonService::samples(std::size_t from) {
 Reply DaemonService::memory_samples(std::size_t from, const std::string& path) {
   const auto extent = store_.sample_extent();
   if (!extent) return api_error(404, ApiError::no_session, "there is no session yet");
+  if (extent->unavailable) return samples_unavailable(extent->session_id, *extent->unavailable);
   // The rows are those the session held when the request came; a collecting session's later
   // samples are for the next request, from X-Magcal-Samples-Next on.
   const std::size_t end = extent->samples;
@@ -600,12 +609,12 @@ Reply DaemonService::session_samples(const std::string& id) {
     return api_error(404, ApiError::no_such_session, "no session '" + id + "'");
   const std::string path = "/sessions/" + id + "/samples";
   // The newest session is in memory: served as /samples serves it, a slice at a time.
-  if (const auto extent = store_.sample_extent(); extent && extent->session_id == id)
+  // Unless they were not all there at start-up: then its file, checked as an older one's.
+  if (const auto extent = store_.sample_extent();
+      extent && extent->session_id == id && !extent->unavailable)
     return memory_samples(0, path);
   auto checked = store_.session_samples_file(id);
-  if (const auto* why = std::get_if<std::string>(&checked))
-    return api_error(409, ApiError::samples_unavailable,
-                     "the samples of session '" + id + "' cannot be read: " + *why);
+  if (const auto* why = std::get_if<std::string>(&checked)) return samples_unavailable(id, *why);
   SessionStore::SamplesFile& found = std::get<SessionStore::SamplesFile>(checked);
   if (!found.file) return memory_samples(0, path);  // it is the current session
   Reply reply;

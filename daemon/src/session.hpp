@@ -212,6 +212,11 @@ class Session {
   // still. Not in the session object: the samples routes' refusal says it.
   std::optional<UnwrittenSamples> unwritten;
   SampleChunks samples;  // held for the newest session only, counts
+  // Why the samples.csv of a session loaded as the newest does not hold the samples its
+  // session.json recorded (cut, emptied, unreadable, not a file): then `samples` is empty,
+  // sample_count stays the recorded one, and its samples are refused (409
+  // SAMPLES_UNAVAILABLE) as an older session's short file is. In memory only (StateDir::load).
+  std::optional<std::string> samples_unavailable;
   // When the first and the latest sample arrived (system clock, kept to the millisecond in
   // session.json): rate_hz is the rate between them, so the time before the first sample and
   // after the last (an unplugged device, a stop later) does not dilute it.

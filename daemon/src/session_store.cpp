@@ -388,7 +388,8 @@ std::optional<FitSnapshot> SessionStore::copy_samples(std::size_t from, std::siz
     std::lock_guard lock(mutex_);
     const Stored* s = current_locked();
     if (s == nullptr) return std::nullopt;
-    snapshot = FitSnapshot{s->id, {}, s->chip, s->units, chip_source_of(*s)};
+    snapshot =
+        FitSnapshot{s->id, {}, s->chip, s->units, chip_source_of(*s), s->samples_unavailable};
     view = s->samples.view(from, to);  // chunk pointers only: the copy is made unlocked
   }
   snapshot.samples = view.copy();
@@ -399,7 +400,8 @@ std::optional<SessionStore::SampleExtent> SessionStore::sample_extent() {
   std::lock_guard lock(mutex_);
   const Stored* s = current_locked();
   if (s == nullptr) return std::nullopt;
-  return SampleExtent{s->id, s->samples.size(), s->chip, chip_source_of(*s), s->units};
+  return SampleExtent{s->id,    s->samples.size(),     s->chip, chip_source_of(*s),
+                      s->units, s->samples_unavailable};
 }
 
 namespace {
@@ -425,9 +427,13 @@ WrittenSamples written_of(const SessionFiles& files, const Session& s, std::uint
 std::optional<std::string> samples_unavailable(const fs::path& file,
                                                const storage::LoadedSamples& loaded,
                                                std::size_t samples, const WrittenSamples& written) {
-  if (loaded.error) return loaded.error;
-  if (!loaded.exists) return file.string() + " is missing";
   const std::uint64_t recorded = written.recorded;
+  // Both counts, as a short file's: what the file should hold is what an operator restores.
+  const std::string of_recorded =
+      recorded > 0 ? " (0 of the " + std::to_string(recorded) + " samples the session recorded)"
+                   : "";
+  if (loaded.error) return *loaded.error + of_recorded;
+  if (!loaded.exists) return file.string() + " is missing" + of_recorded;
   if (samples >= recorded) return std::nullopt;
   // Verifying or exporting part of a session would pass for the whole.
   std::string why = file.string() + " holds " + std::to_string(samples) + " of the " +
@@ -459,8 +465,8 @@ std::variant<FitSnapshot, std::string> SessionStore::session_samples(const std::
     std::lock_guard lock(mutex_);
     const Stored* s = find_locked(id);
     if (s == nullptr) return "no session '" + id + "'";
-    snapshot = FitSnapshot{id, {}, s->chip, s->units, chip_source_of(*s)};
-    if (s == current_locked()) {
+    snapshot = FitSnapshot{id, {}, s->chip, s->units, chip_source_of(*s), std::nullopt};
+    if (s == current_locked() && !s->samples_unavailable) {
       snapshot.samples = s->samples.view(0, SIZE_MAX).copy();
       return snapshot;
     }
@@ -485,7 +491,7 @@ std::variant<SessionStore::SamplesFile, std::string> SessionStore::session_sampl
     const Stored* s = find_locked(id);
     if (s == nullptr) return "no session '" + id + "'";
     found = SamplesFile{id, s->chip, s->units, chip_source_of(*s), 0, nullptr, std::nullopt};
-    if (s == current_locked()) return found;
+    if (s == current_locked() && !s->samples_unavailable) return found;
     path = state_dir_.session_file(s->id, StateDir::kSamplesFile).full();
     written = written_of(s->files, *s, s->samples_on_disk, s->unwritten_why);
   }
@@ -811,6 +817,7 @@ json SessionStore::storage_json_locked() const {
           {"error", storage_error_ ? json(*storage_error_) : json(nullptr)},
           {"set_aside", set_aside_},
           {"unreadable", unreadable_},
+          {"incomplete", incomplete_},
           {"skipped", std::move(skipped)},
           {"rewritten", rewritten_},
           {"torn_lines_dropped", torn_lines_dropped_}};
@@ -847,6 +854,12 @@ void SessionStore::load() {
       // not be read: what was read of it is not the session.
       if (entry.recovered && !entry.keep_files) changed_locked(*s);
       // A verification numbered at load keeps its number: sync() writes it into the file.
+      if (entry.result_restored && !entry.keep_files) {
+        json content =
+            sequenced_document_json(kFitDocument, s->result_seq, s->fitted_at, *s->result);
+        content["verdict"] = loaded.latest ? loaded.latest->verdict : "";
+        unsaved_documents_[{s->id, kFitDocument.file}] = {std::move(content)};
+      }
       if (entry.verification_numbered && !entry.keep_files)
         unsaved_documents_[{s->id, kVerificationDocument.file}] = {sequenced_document_json(
             kVerificationDocument, s->verification_seq, s->verified_at, *s->verification)};
@@ -858,6 +871,7 @@ void SessionStore::load() {
     next_session_number_ = std::max(next_session_number_, loaded.next_session_number);
     set_aside_ = std::move(loaded.set_aside);
     unreadable_ = std::move(loaded.unreadable);
+    incomplete_ = std::move(loaded.incomplete);
     skipped_ = std::move(loaded.skipped);
     torn_lines_dropped_ = loaded.torn_lines_dropped;
     for (const auto& error : loaded.errors) storage_failed_locked(error);

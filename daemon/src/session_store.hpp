@@ -62,6 +62,8 @@ struct FitSnapshot {
   std::vector<Eigen::Vector3d> samples;  // in `units`
   std::string chip, units;  // the session's, from its start; empty for sessions older than that
   ChipSource chip_source = ChipSource::unrecorded;  // who named `chip` (magcal/chip_source.hpp)
+  // Why `samples` is not the session's (Session::samples_unavailable): refuse, 409.
+  std::optional<std::string> unavailable;
 
   // The unit `samples` are in: the recorded one (a restart under another --units keeps it), or
   // `device`, the device's, for a session older than that record.
@@ -139,6 +141,7 @@ class SessionStore {
     std::string chip;  // the samples' chip at the session's start, empty for older sessions
     ChipSource chip_source = ChipSource::unrecorded;  // who named `chip` (magcal/chip_source.hpp)
     std::string units;  // the unit the session's samples are stored in, empty for older ones
+    std::optional<std::string> unavailable;  // Session::samples_unavailable
   };
   std::optional<SampleExtent> sample_extent();
   // The samples of session `id`: from memory for the newest session, else read from its
@@ -303,8 +306,9 @@ class SessionStore {
   // storage health
   bool storage_ok_ = true;
   std::optional<std::string> storage_error_;
-  std::vector<std::string> set_aside_;              // files renamed *.corrupt-*
-  std::vector<std::string> unreadable_;             // files left in place at load, unreadable (why)
+  std::vector<std::string> set_aside_;   // files renamed *.corrupt-*
+  std::vector<std::string> unreadable_;  // files left in place at load, unreadable (why)
+  std::vector<std::string> incomplete_;  // the newest session's samples.csv short at load (why)
   std::vector<StateDir::Loaded::Skipped> skipped_;  // directories not loaded as sessions
   std::vector<std::string> rewritten_;  // samples files deleted while open and rewritten
   std::uint64_t torn_lines_dropped_ = 0;

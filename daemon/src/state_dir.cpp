@@ -88,9 +88,13 @@ std::optional<LoadedDocument> load_sequenced_document(const fs::path& directory,
                                                       const SequencedDocument& kind,
                                                       StateDir::Loaded& into) {
   const fs::path file = directory / kind.file;
-  const auto text = storage::read_small_file(file);
-  if (!text) return std::nullopt;
-  const json stored = json::parse(*text, nullptr, false);
+  const storage::StateFileText read = storage::read_state_file(file);
+  if (read.not_a_file) {  // a folder, a FIFO, a symlink: damage, as a samples.csv of one is
+    log::warning("state dir: " + *read.error + "; set aside as " + set_aside(file, into));
+    return std::nullopt;
+  }
+  if (!read.text) return std::nullopt;
+  const json stored = json::parse(*read.text, nullptr, false);
   const bool wrapped =
       stored.is_object() && stored.contains(kind.key) && stored[kind.key].is_object();
   const auto seq = wrapped ? result_seq_field(stored) : std::nullopt;
@@ -133,9 +137,12 @@ void keep_id_taken(const SessionId& id, StateDir::Loaded& into) {
     into.next_session_number = std::max(into.next_session_number, id.number + 1);
 }
 
-// The session of `read` (session.json), or, when it is unusable, one rebuilt from the
-// directory's name and marked collecting, so load_samples recovers it from its samples. Says
-// why in the log; a damaged file is set aside, an unreadable one left alone (keep_files).
+// The session of `read` (session.json), or, when it is unusable, one rebuilt (Entry::rebuilt)
+// from what the other files say: its id and start from the directory's name here, the rest in
+// load_session and load_samples. Nothing says it was collecting (session.json is replaced
+// atomically, so no crash leaves it missing or damaged): it is stopped, its stop reason, stop
+// time and limits unknown (null). Says why in the log; a damaged file or one that is no regular
+// file (a folder, a symlink) is set aside, an unreadable one left alone (keep_files).
 Session read_session_file(const fs::path& file, const std::string& id, const SessionId& parsed,
                           const storage::StateFileText& read, StateDir::Loaded::Entry& entry,
                           StateDir::Loaded& into) {
@@ -152,26 +159,40 @@ Session read_session_file(const fs::path& file, const std::string& id, const Ses
       log::warning("state dir: " + file.string() + ": " + ignored);
     return std::move(*from_file.session);
   }
-  if (read.error && !read.not_a_file) {
-    // Not readable by us (EACCES): served as rebuilt from its samples, but not rewritten.
+  if (read.not_a_file) {
+    log::warning("state dir: " + *read.error + "; set aside as " + set_aside(file, into) +
+                 ", the session is rebuilt from its other files");
+  } else if (read.error) {
+    // Not readable by us (EACCES): served as rebuilt, but never written over.
     log::warning("state dir: " + *read.error + "; left in place, session " + id +
-                 " is rebuilt from its samples in memory only");
+                 " is rebuilt from its other files in memory only");
     into.unreadable.push_back(*read.error);
     entry.keep_files = true;
   } else if (read.text) {
     log::warning("state dir: " + file.string() + " is damaged (" + from_file.error +
                  "); set aside as " + set_aside(file, into) +
-                 ", the session is rebuilt from its samples");
+                 ", the session is rebuilt from its other files");
   } else {
     log::warning("state dir: " + file.string() +
-                 " is missing; the session is rebuilt from its samples");
+                 " is missing; the session is rebuilt from its other files");
   }
+  entry.rebuilt = true;
   Session rebuilt;
   rebuilt.id = id;
   rebuilt.number = parsed.number;
   rebuilt.started_at = parsed.started;
-  rebuilt.collecting = true;  // sorted out in load_samples() once the newest is known
   return rebuilt;
+}
+
+// What a rebuilt session's fit says of it: the label, chip and bridge the fit was made with,
+// which were the session's (POST /fit copies them). Its unit is the fit's, not necessarily the
+// samples' (a fit converts): the samples header says that one (load_samples).
+void adopt_fit_identity(Session& s, const json& result) {
+  if (const std::string label = string_field(result, "label"); !label.empty()) s.label = label;
+  s.chip = string_field(result, "chip");
+  if (!s.chip.empty())
+    s.chip_source = recorded_chip_source(string_field(result, "chip_source"), true);
+  if (result.contains("bridge") && result["bridge"].is_object()) s.bridge = result["bridge"];
 }
 
 // The session's result.json and verification.json, each set aside when damaged.
@@ -300,6 +321,8 @@ void StateDir::load_session(const fs::path& directory, Loaded& into) const {
   Loaded::Entry entry;
   entry.session = read_session_file(file, id, *parsed, read, entry, into);
   load_documents(directory, entry, into);
+  if (entry.rebuilt && entry.session.result)
+    adopt_fit_identity(entry.session, *entry.session.result);
   keep_id_taken(*parsed, into);
   into.sessions.push_back(std::move(entry));
 }
@@ -312,6 +335,8 @@ void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) con
   storage::LoadedSamples loaded = storage::read_samples_csv(
       samples_file, [&](const Eigen::Vector3d& sample) { s.samples.push_back(sample); });
   if (loaded.error) s.samples.clear();
+  // A rebuilt session's unit is what its samples header names (none for "x,y,z").
+  if (entry.rebuilt && loaded.header_unit) s.units = to_string(*loaded.header_unit);
   if (loaded.error && loaded.not_a_file) {
     // Not a regular file: set it aside like any damaged file.
     log::warning("state dir: " + *loaded.error + "; set aside as " + set_aside(samples_file, into));
@@ -344,8 +369,41 @@ void StateDir::load_samples(Loaded::Entry& entry, bool newest, Loaded& into) con
                  std::to_string(loaded.bad_lines) + " malformed lines; original set aside as " +
                  moved);
   }
-  s.sample_count = s.samples.size();
-  if (s.collecting) {
+  // What session.json says reached the file (all it recorded, unless magcald gave up on it).
+  const std::uint64_t recorded = s.unwritten ? s.unwritten->samples_on_disk : s.sample_count;
+  if (newest && !s.collecting && !entry.rebuilt && (loaded.error || s.samples.size() < recorded)) {
+    // Cut, emptied, swapped or unreadable: serving what was read would pass part of the session
+    // (or nothing, or another file) for the whole. Refused as an older session's short file is,
+    // its recorded count kept; the file is read again when asked for, as an older one's is.
+    std::string why = loaded.error && !loaded.not_a_file
+                          ? *loaded.error
+                          : samples_file.string() + " holds " + std::to_string(s.samples.size()) +
+                                " of the " + std::to_string(recorded) +
+                                " samples the session recorded" +
+                                (loaded.error     ? " (" + *loaded.error + ": set aside)"
+                                 : !loaded.exists ? " (it is missing)"
+                                                  : "");
+    if (!loaded.error || loaded.not_a_file) {
+      log::warning("state dir: " + why + "; session " + s.id +
+                   "'s samples are refused until it holds them all");
+      into.incomplete.push_back(why);
+    }
+    s.samples.clear();
+    s.samples_unavailable = std::move(why);
+  } else {
+    s.sample_count = s.samples.size();
+  }
+  if (entry.rebuilt) {
+    // Only what the files say: the count and unit from samples.csv, the label, chip and bridge
+    // from result.json; no rate (no sample times are kept outside session.json), and the
+    // coverage of its fit, else the estimate of its samples.
+    s.rate_hz = 0;
+    if (!s.result || !s.adopt_result_coverage(*s.result)) s.refresh_coverage();
+    log::notice("session " + s.id + " rebuilt from its files: " + std::to_string(s.sample_count) +
+                " samples" + (s.units.empty() ? "" : " in " + s.units) +
+                (s.result ? ", its label, chip and bridge from its result.json" : "") +
+                "; its stop reason, stop time, limits and rate are unknown");
+  } else if (s.collecting) {
     // It was collecting when the daemon died: what reached the disk is the session.
     s.collecting = false;
     s.stop_reason = StopReason::daemon_restart;
@@ -390,6 +448,21 @@ void StateDir::load_latest_result(Loaded& into) const {
         into.latest = LatestResult{session_id, string_field(stored, "fitted_at"),
                                    string_field(stored, "verdict"), result_seq, stored["result"]};
         adopt_unrecorded_chip_source(entry->session, into.latest->result);
+        Session& owner = entry->session;
+        if (!owner.result || owner.result_seq < result_seq) {
+          // Its result.json is missing, damaged (set aside) or older: this copy is the same fit
+          // whole, so it is the session's again and written back; /result, /results and
+          // /status then tell one story.
+          owner.result = into.latest->result;
+          owner.result_seq = result_seq;
+          owner.fitted_at = into.latest->fitted_at;
+          if (!owner.collecting) owner.adopt_result_coverage(*owner.result);
+          entry->result_restored = true;
+          if (entry->rebuilt) adopt_fit_identity(owner, *owner.result);
+          log::warning("state dir: the fit of session " + session_id + " (result_seq " +
+                       std::to_string(result_seq) + ") restored from " + latest_file.string() +
+                       ", its " + kResultFile + " being missing or damaged");
+        }
       } else {
         // Removing a session's directory is how an operator deletes it: its calibration must
         // not outlive it as /result.
@@ -456,8 +529,9 @@ StateDir::Loaded StateDir::load() const {
   });
   for (std::size_t index = 0; index < loaded.sessions.size(); ++index) {
     const bool newest = index + 1 == loaded.sessions.size();
-    // Older stopped sessions: their metadata is enough.
-    if (newest || loaded.sessions[index].session.collecting)
+    // Older stopped sessions: their metadata is enough; a rebuilt one's count is in the file.
+    const Loaded::Entry& entry = loaded.sessions[index];
+    if (newest || entry.session.collecting || entry.rebuilt)
       load_samples(loaded.sessions[index], newest, loaded);
   }
   load_latest_result(loaded);

@@ -1,7 +1,8 @@
 // StateDir: where the sessions live on disk, reading them back at start-up (a session that was
-// collecting when the daemon died comes back stopped, "daemon_restart") and setting damaged
-// files aside. It holds no sessions and no locks: SessionStore keeps the sessions in memory and
-// calls it, once to load and on every write for a file's place.
+// collecting when the daemon died comes back stopped, "daemon_restart"; one whose session.json
+// is lost is rebuilt from what its other files say) and setting damaged files aside. It holds no
+// sessions and no locks: SessionStore keeps the sessions in memory and calls it, once to load and
+// on every write for a file's place.
 //
 // Layout (--state-dir):
 //   sessions/<id>/session.json   the session object plus its limits (replaced atomically);
@@ -19,7 +20,8 @@
 //   pending_selftest.json        self-tests run while no session collected (DeviceRoutes; set
 //                                aside by load() when damaged, as selftest.json)
 //   latest_result.json           the newest fit of any session {session_id, ..., result};
-//                                ignored at load when that session is not loaded (removed)
+//                                ignored at load when that session is not loaded (removed);
+//                                restores that session's fit when its result.json is lost
 //   on-result/<result_seq>.json  a run file of the on-result hook (ResultHook; not read here)
 // Damaged files are renamed "<name>.corrupt-<time>", logged and listed in /status.
 #pragma once
@@ -70,10 +72,15 @@ class StateDir {
   struct Loaded {
     struct Entry {
       Session session;
-      bool recovered = false;   // rebuilt or stopped at load: its session.json must be rewritten
+      bool recovered = false;   // stopped at load (it was collecting): rewrite its session.json
       bool keep_files = false;  // a file of it could not be read: write nothing of it at load
       // Its verification.json had no result_seq: load() numbered it; write that back.
       bool verification_numbered = false;
+      // Its session.json could not be used (missing, damaged, unreadable, no regular file):
+      // the session holds only what its other files say, the rest unknown (null).
+      bool rebuilt = false;
+      // Its result.json was missing or damaged and latest_result.json held its fit: write it.
+      bool result_restored = false;
     };
     std::vector<Entry> sessions;  // oldest first by recorded start; only the newest has samples
     std::optional<LatestResult> latest;
@@ -81,6 +88,8 @@ class StateDir {
     std::uint64_t next_session_number = 1;  // above every session id's counter
     std::vector<std::string> set_aside;     // files renamed *.corrupt-* (their new names)
     std::vector<std::string> unreadable;    // files left in place that could not be read (why)
+    // The newest session's samples.csv holding fewer samples than it recorded (why).
+    std::vector<std::string> incomplete;
     // Directories under sessions/ not loaded as sessions, left in place (/status lists them).
     struct Skipped {
       std::string name;    // the directory's name under sessions/

@@ -390,6 +390,7 @@ LoadedSamples read_samples(SamplesReader& reader,
   for (;;) {
     switch (reader.next(sample)) {
       case SamplesReader::Line::header:
+        loaded.header_unit = reader.header_unit();
         break;
       case SamplesReader::Line::sample:
         on_sample(sample);
@@ -429,7 +430,8 @@ std::optional<std::string> truncate_file(const StatePath& path, std::size_t size
 StateFileText read_state_file(const fs::path& path) {
   // input::read_file opens with O_NONBLOCK: a FIFO planted in the state dir must not block
   // start-up in open(). No bound: samples.csv holds up to max_samples lines.
-  input::SmallFileRead read = input::read_file(path.string(), std::nullopt);
+  // Nor follow a symlink, as the writes do not.
+  input::SmallFileRead read = input::read_file(path.string(), std::nullopt, input::Links::refuse);
   StateFileText file;
   switch (read.status) {
     case input::SmallFileStatus::read:
@@ -439,6 +441,10 @@ StateFileText read_state_file(const fs::path& path) {
       break;
     case input::SmallFileStatus::not_regular:
       file.not_a_file = true;
+      if (read.symlink) {
+        file.error = read.message;
+        break;
+      }
       file.error =
           "cannot read " + path.string() + ": " +
           (read.error_number != 0 ? std::strerror(read.error_number) : "not a regular file");

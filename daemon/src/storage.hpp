@@ -7,6 +7,9 @@
 // symlink planted as "session.json.tmp" or "samples.csv" is refused and reported, never
 // written through. The root itself may be a symlink (systemd's StateDirectory= with
 // DynamicUser= makes /var/lib/<name> one): that is the operator's choice.
+// Reads (read_state_file, SamplesReader) refuse a symlink at the file itself likewise: one
+// planted as a session's samples.csv would serve another file (/etc/passwd, an older session's
+// samples) as that session's.
 #pragma once
 
 #include <cstddef>
@@ -18,6 +21,8 @@
 #include <vector>
 
 #include <Eigen/Core>
+
+#include "magcal/units.hpp"
 
 namespace magcal::daemon::storage {
 
@@ -88,6 +93,7 @@ struct LoadedSamples {
   std::optional<std::string> error;  // the file is there but could not be read at all
   bool not_a_file = false;  // with error: it is no regular file (damage) rather than unreadable
   bool exists = true;       // false: there is no such file (no samples, and no error)
+  std::optional<Unit> header_unit;  // the unit its header names ("x_uT,..."), none for "x,y,z"
 };
 
 // `recorded`, session.json's count (0: none kept), is reserved so the vector never doubles and
@@ -107,11 +113,13 @@ LoadedSamples read_samples(SamplesReader& reader,
 std::optional<std::string> truncate_file(const StatePath& path, std::size_t size);
 
 // A state file read whole. A file that is there but cannot be opened or read (EACCES, EIO) is
-// a problem of access, not damage: `error` says why, and the caller leaves the file alone.
+// a problem of access, not damage: `error` says why, and the caller leaves the file alone. A
+// symlink is not followed (reads refuse one as writes do): not_a_file, "refusing to follow the
+// symlink PATH".
 struct StateFileText {
   std::optional<std::string> text;   // the content of a regular file
   std::optional<std::string> error;  // there, but not readable: "cannot read PATH: why"
-  bool not_a_file = false;           // there, but a directory, FIFO, device: damage
+  bool not_a_file = false;           // there, but a directory, FIFO, device, symlink: damage
 };
 StateFileText read_state_file(const std::filesystem::path& path);
 

@@ -18,7 +18,8 @@ endfunction()
 # A few seconds each.
 magcal_fault_test(magcal_fault_tests
   device_faults_test.cpp corrupt_state_test.cpp storage_faults_test.cpp
-  hostile_state_test.cpp harness_children_test.cpp older_samples_test.cpp)
+  hostile_state_test.cpp harness_children_test.cpp older_samples_test.cpp
+  state_files_test.cpp)
 gtest_discover_tests(magcal_fault_tests DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 # The child test process HarnessChildren.DieWithAKilledTestProcess kills; not a ctest test.
 add_executable(magcal_harness_child harness_child.cpp)

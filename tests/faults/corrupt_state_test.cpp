@@ -36,6 +36,8 @@ struct DamageCase {
   std::string (*damage)(const fs::path& state, const Ids& ids);
   int newest_samples;  // samples the newest session must have after the restart
   bool older_keeps_result;
+  // Its samples.csv then holds fewer than it recorded: its count stays, its samples are refused.
+  bool newest_refused;
 };
 
 void PrintTo(const DamageCase& damage, std::ostream* out) {
@@ -56,7 +58,7 @@ const DamageCase kCases[] = {
        write_text(state / file, "");
        return file;
      },
-     kNewestSamples, true},
+     kNewestSamples, true, false},
     {"SessionJsonCutInHalf",
      [](const fs::path& state, const Ids& ids) {
        const std::string file = newest_dir(ids) + "/session.json";
@@ -64,14 +66,14 @@ const DamageCase kCases[] = {
        write_text(state / file, text.substr(0, text.size() / 2));
        return file;
      },
-     kNewestSamples, true},
+     kNewestSamples, true, false},
     {"SessionJsonGarbage",
      [](const fs::path& state, const Ids& ids) {
        const std::string file = older_dir(ids) + "/session.json";
        write_text(state / file, random_bytes(2000, 1, true));
        return file;
      },
-     kNewestSamples, true},
+     kNewestSamples, true, false},
     {"SessionJsonWrongTypes",
      [](const fs::path& state, const Ids& ids) {
        // Parses as JSON, names the right session, but every field has the wrong type: loaded
@@ -82,14 +84,14 @@ const DamageCase kCases[] = {
                       "label": ["x"], "coverage": 7, "rate_hz": "fast", "max_samples": -1})");
        return std::string();
      },
-     kNewestSamples, true},
+     kNewestSamples, true, false},
     {"ResultJsonGarbage",
      [](const fs::path& state, const Ids& ids) {
        const std::string file = older_dir(ids) + "/result.json";
        write_text(state / file, random_bytes(500, 2, true));
        return file;
      },
-     kNewestSamples, false},
+     kNewestSamples, false, false},
     {"ResultJsonCut",
      [](const fs::path& state, const Ids& ids) {
        const std::string file = older_dir(ids) + "/result.json";
@@ -97,13 +99,13 @@ const DamageCase kCases[] = {
        write_text(state / file, text.substr(0, text.size() - 10));
        return file;
      },
-     kNewestSamples, false},
+     kNewestSamples, false, false},
     {"LatestResultEmpty",
      [](const fs::path& state, const Ids&) {
        write_text(state / "latest_result.json", "");
        return std::string("latest_result.json");
      },
-     kNewestSamples, true},
+     kNewestSamples, true, false},
     {"SamplesGarbageLines",
      [](const fs::path& state, const Ids& ids) {
        // Three malformed lines in the middle: dropped, the good ones kept.
@@ -114,11 +116,11 @@ const DamageCase kCases[] = {
        write_text(state / file, text);
        return file;
      },
-     kNewestSamples, true},
+     kNewestSamples, true, false},
     {"SamplesNulLine",
      [](const fs::path& state, const Ids& ids) {
        // A line overwritten with NUL bytes (what a crash on some file systems leaves): that one
-       // sample is lost, the rest kept.
+       // sample is lost, so the rest no longer passes for the session.
        const std::string file = newest_dir(ids) + "/samples.csv";
        std::string text = read_text(state / file);
        const auto start = text.find('\n', text.size() / 2) + 1;
@@ -128,7 +130,7 @@ const DamageCase kCases[] = {
        write_text(state / file, text);
        return file;
      },
-     kNewestSamples - 1, true},
+     kNewestSamples, true, true},
     {"SamplesBinaryTail",
      [](const fs::path& state, const Ids& ids) {
        // 4 KiB of binary junk without a line end after the last sample: a torn last line,
@@ -138,24 +140,24 @@ const DamageCase kCases[] = {
            << random_bytes(4096, 4, false);
        return std::string();
      },
-     kNewestSamples, true},
+     kNewestSamples, true, false},
     {"SamplesFileIsADirectory",
      [](const fs::path& state, const Ids& ids) {
        // Not a regular file at all (an ifstream opens a directory without complaint): set aside
-       // and reported, the session comes back empty.
+       // and reported; the session keeps its count, its samples refused as lost.
        const std::string file = newest_dir(ids) + "/samples.csv";
        fs::remove(state / file);
        fs::create_directory(state / file);
        return file;
      },
-     0, true},
+     kNewestSamples, true, true},
     {"StrayFileNamedLikeASession",
      [](const fs::path& state, const Ids&) {
        write_text(state / "sessions" / "20261212-000000-999", "not a session directory\n");
        fs::create_directory(state / "sessions" / "not-a-session");
        return std::string();
      },
-     kNewestSamples, true},
+     kNewestSamples, true, false},
 };
 
 class CorruptState : public ::testing::TestWithParam<DamageCase> {};
@@ -222,9 +224,11 @@ TEST_P(CorruptState, StartsSetsTheFileAsideAndReportsIt) {
   EXPECT_EQ(status["session"]["id"], ids.newest);
   EXPECT_EQ(status["session"]["samples"], damage.newest_samples) << status.dump();
   const auto served = daemon.get("/samples");
-  ASSERT_EQ(served.status, 200);
-  const auto kept = parse_samples_csv(served.body);
-  EXPECT_EQ(kept.size(), static_cast<std::size_t>(damage.newest_samples));
+  ASSERT_EQ(served.status, damage.newest_refused ? 409 : 200) << served.body;
+  const auto kept = damage.newest_refused ? std::vector<Reading>() : parse_samples_csv(served.body);
+  if (!damage.newest_refused) {
+    EXPECT_EQ(kept.size(), static_cast<std::size_t>(damage.newest_samples));
+  }
   // What was kept of the newest session are frames that were sent to it, in order.
   const auto all_sent = bridge.sent();
   const std::vector<Reading> newest_sent(all_sent.begin() + kOlderSamples, all_sent.end());
