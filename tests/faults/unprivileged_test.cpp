@@ -158,5 +158,60 @@ TEST(UnprivilegedStateDir, AnUnreadableSessionFileIsReportedAndLeftInPlaceNotSet
   }
 }
 
+// Two stopped, fitted sessions; then one of their files made unreadable before the restart.
+TEST(UnprivilegedStateDir, AnUnreadableFileIsNamedWhereItsSamplesOrSessionAreAskedFor) {
+  ASSERT_NE(::geteuid(), 0u) << "run as an unprivileged user: root ignores the mode bits";
+  TempDir dir("magcal-unreadable-two");
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  PtyPair pty;
+  Bridge bridge(8);
+  std::string older, newest;
+  {
+    auto daemon = daemon_on(pty.slave_path(), {}, state);
+    older = daemon->post("/start", R"({"label": "older"})").json()["id"];
+    bridge.send(pty, 120);
+    ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 120; }, 10s));
+    ASSERT_EQ(daemon->post("/stop").status, 200);
+    ASSERT_EQ(daemon->post("/fit").status, 200);
+    newest = daemon->post("/start").json()["id"];
+    bridge.send(pty, 80);
+    ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 80; }, 10s));
+    ASSERT_EQ(daemon->post("/stop").status, 200);
+    expect_clean_exit(*daemon);
+  }
+  const fs::path samples = state / "sessions" / newest / "samples.csv";
+  const fs::path session_file = state / "sessions" / older / "session.json";
+  const std::string session_before = read_text(session_file);
+  set_mode(samples, 0);
+  set_mode(session_file, 0);
+  {
+    auto daemon = daemon_on(pty.slave_path(), {}, state);
+    // The fit names the file it cannot read, not "too few samples".
+    const auto fit = daemon->post("/fit");
+    EXPECT_EQ(fit.status, 409) << fit.body;
+    EXPECT_NE(fit.body.find("SAMPLES_UNAVAILABLE"), std::string::npos) << fit.body;
+    EXPECT_NE(fit.body.find(samples.string()), std::string::npos) << fit.body;
+    EXPECT_NE(fit.body.find("Permission denied"), std::string::npos) << fit.body;
+    EXPECT_EQ(daemon->status()["session"]["samples"], 80);
+    // The older session: only what its other files say, nothing claimed of how it stopped.
+    const json s = daemon->get("/sessions/" + older).json();
+    EXPECT_EQ(s["samples"], 120) << s.dump();
+    EXPECT_EQ(s["stop_reason"], nullptr) << s.dump();
+    EXPECT_EQ(s["label"], "older") << s.dump();
+    EXPECT_EQ(s["units"], "counts") << s.dump();
+    EXPECT_EQ(daemon->log_text().find("was collecting"), std::string::npos) << daemon->log_text();
+    expect_clean_exit(*daemon);
+  }
+  set_mode(session_file, 0600);
+  EXPECT_EQ(read_text(session_file), session_before) << "an unreadable file is never written over";
+  set_mode(samples, 0600);
+  PtyPair pty2;
+  auto daemon = daemon_on(pty2.slave_path(), {}, state);
+  EXPECT_EQ(daemon->get("/sessions/" + older).json()["stop_reason"], "requested");
+  EXPECT_EQ(daemon->post("/fit").status, 200);
+  expect_clean_exit(*daemon);
+}
+
 }  // namespace
 }  // namespace magcal::faults
