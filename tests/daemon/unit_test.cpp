@@ -447,7 +447,18 @@ TEST(Storage, SamplesReaderNamesWhatIsNoFile) {
   storage::SamplesReader from_loop(loop);
   EXPECT_FALSE(from_loop.is_open());
   EXPECT_TRUE(from_loop.not_a_file());
-  EXPECT_EQ(from_loop.error(), "cannot read " + loop.string() + ": " + std::strerror(ELOOP));
+  EXPECT_EQ(from_loop.error(), "refusing to follow the symlink " + loop.string());
+  // A link to a good samples file is refused as well: reads follow no symlink, as writes.
+  const fs::path real = dir.path() / "real.csv";
+  write_text(real, "x,y,z\n1,2,3\n");
+  const fs::path link = dir.path() / "link.csv";
+  fs::create_symlink(real, link);
+  storage::SamplesReader from_link(link);
+  EXPECT_FALSE(from_link.is_open());
+  EXPECT_TRUE(from_link.not_a_file());
+  EXPECT_EQ(from_link.error(), "refusing to follow the symlink " + link.string());
+  EXPECT_TRUE(storage::read_state_file(link).not_a_file);
+  EXPECT_FALSE(storage::read_state_file(link).text);
   storage::SamplesReader from_below(below);
   EXPECT_FALSE(from_below.exists());
   EXPECT_FALSE(from_below.error());
