@@ -19,7 +19,8 @@ endfunction()
 magcal_fault_test(magcal_fault_tests
   device_faults_test.cpp corrupt_state_test.cpp storage_faults_test.cpp
   hostile_state_test.cpp harness_children_test.cpp older_samples_test.cpp
-  state_order_test.cpp)
+  state_order_test.cpp
+  state_files_test.cpp)
 gtest_discover_tests(magcal_fault_tests DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 # Steps a daemon's wall clock (state_order_test.cpp): LD_PRELOAD'd into magcald.
 add_library(magcal_clock_shim MODULE clock_shim.c)
