@@ -36,9 +36,11 @@ constexpr const char* kVerifyAbout =
     "samples in FILE (a second rotation of the same unit) and prints the verification JSON:\n"
     "the sphere of the calibrated samples, their residuals against the target field and their\n"
     "coverage, judged by --accept's limits or, without it, by the default limits\n"
-    "center_max=0.1,radius_std_max=0.1 (HIGH_RESIDUAL's poor level, a fraction of the target\n"
-    "field: a calibration of another unit, or from before this unit's iron changed, fails\n"
-    "them); \"acceptance\" names the checks. Exit status: 0 verified (with --accept: passed),\n"
+    "residual_rms_max=0.1,radius_std_max=0.1 (HIGH_RESIDUAL's poor level, a fraction of the\n"
+    "target field: the calibrated samples' RMS distance from the calibration's own sphere, so a\n"
+    "small turn verifies too, and their spread about their fitted sphere; a calibration of\n"
+    "another unit, or from before this unit's iron changed, fails them); \"acceptance\" names\n"
+    "the checks. Exit status: 0 verified (with --accept: passed),\n"
     "1 the samples cannot verify anything (the refusal JSON is printed), 2 a usage or input\n"
     "error, 3 fails --accept, 4 fails the default limits, or the calibrated samples' sphere or\n"
     "their mean radius is more than 2 times off the calibration's target field\n"
@@ -137,7 +139,7 @@ int run(int argc, char** argv) {
   if (!passed && !options.accept) {
     std::fprintf(stderr,
                  "magcal verify: %s: not verified: the calibrated samples are off the "
-                 "calibration's unit sphere by more than the default limits (center_max and "
+                 "calibration's unit sphere by more than the default limits (residual_rms_max and "
                  "radius_std_max %g of the target field): the calibration is another unit's, or "
                  "this unit's hard or soft iron changed since; check --calibration, or calibrate "
                  "again from a full rotation (--accept sets other limits)\n",

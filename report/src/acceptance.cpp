@@ -129,6 +129,8 @@ struct NumericCheck {
   Reading (*read)(const json& result);
   double highest = kUnbounded;
   std::optional<double> AcceptanceLimits::*upper = nullptr;
+  // The one document the check applies to, when not both.
+  std::optional<AcceptanceDocument> only = std::nullopt;
 };
 
 const NumericCheck kAcceptanceChecks[] = {
@@ -138,6 +140,13 @@ const NumericCheck kAcceptanceChecks[] = {
      }},
     {"center_max", &AcceptanceLimits::center_max, kCalibrated, Compare::at_most,
      [](const json& r) { return of_target_field(r, verification_center(r)); }},
+    // Against the calibration's own sphere, not a sphere fitted to the samples: a right
+    // calibration passes on a small rotation too, where a fitted sphere's centre wanders.
+    {"residual_rms_max", &AcceptanceLimits::residual_rms_max, kCalibrated, Compare::at_most,
+     [](const json& r) {
+       return of_target_field(r, number_at(r, {"residuals", "rms"}));
+     },
+     kUnbounded, nullptr, AcceptanceDocument::verification},
     {"radius_min", &AcceptanceLimits::radius_min, kCalibrated, Compare::at_least,
      [](const json& r) {
        return of_target_field(r, number_at(r, {"verification", "radius"}));
@@ -281,7 +290,11 @@ bool AcceptanceLimits::empty() const {
 }
 
 bool limit_applies_to(const std::string& name, AcceptanceDocument document) {
-  return name != kVerdictsCheck || document == kVerdictsDocument;
+  if (name == kVerdictsCheck) return document == kVerdictsDocument;
+  for (const NumericCheck& check : kAcceptanceChecks) {
+    if (name == check.name) return !check.only || *check.only == document;
+  }
+  return true;
 }
 
 void check_limits_apply(const AcceptanceLimits& limits, AcceptanceDocument document) {
@@ -289,10 +302,19 @@ void check_limits_apply(const AcceptanceLimits& limits, AcceptanceDocument docum
     throw AcceptanceError(std::string("acceptance ") + kVerdictsCheck +
                           " applies to fits only: a verification has no verdict (its "
                           "calibration's was judged at the fit)");
+  for (const NumericCheck& check : kAcceptanceChecks) {
+    if ((limits.*check.limit).has_value() && !limit_applies_to(check.name, document))
+      throw AcceptanceError(std::string("acceptance ") + check.name +
+                            " applies to verifications only: a fit's result has no stored "
+                            "calibration to measure the samples against (use radius_std_max)");
+  }
 }
 
 AcceptanceLimits limits_for(AcceptanceLimits limits, AcceptanceDocument document) {
   if (!limit_applies_to(kVerdictsCheck, document)) limits.verdicts.reset();
+  for (const NumericCheck& check : kAcceptanceChecks) {
+    if (!limit_applies_to(check.name, document)) (limits.*check.limit).reset();
+  }
   return limits;
 }
 
@@ -415,7 +437,7 @@ AcceptanceLimits parse_acceptance_text(const std::string& text) {
 
 AcceptanceLimits default_verification_limits() {
   AcceptanceLimits limits;
-  limits.center_max = fit::kResidualPoor;
+  limits.residual_rms_max = fit::kResidualPoor;
   limits.radius_std_max = fit::kResidualPoor;
   return limits;
 }

@@ -15,6 +15,7 @@
 #include <filesystem>
 #include <fstream>
 #include <numbers>
+#include <optional>
 #include <random>
 #include <sstream>
 #include <string>
@@ -22,6 +23,7 @@
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <Eigen/Core>
 #include <nlohmann/json.hpp>
 
 #include "magcal/report/report.hpp"
@@ -846,21 +848,64 @@ TEST_F(FitCommand, VerifyWithoutAcceptFailsACalibrationFarOffTheUnitSphere) {
   const json o = json::parse(off.out);
   EXPECT_FALSE(o.contains("field_mismatch"));
   EXPECT_FALSE(o.at("acceptance").at("pass").get<bool>());
-  bool center_failed = false;
+  bool residual_failed = false;
   for (const json& check : o.at("acceptance").at("checks")) {
-    if (check.at("name") != "center_max") continue;
-    center_failed = !check.at("pass").get<bool>();
+    if (check.at("name") != "residual_rms_max") continue;
+    residual_failed = !check.at("pass").get<bool>();
     EXPECT_EQ(check.at("limit").get<double>(), 0.1);
-    EXPECT_GT(check.at("value").get<double>(), 0.5);
+    EXPECT_GT(check.at("value").get<double>(), 0.2);
   }
-  EXPECT_TRUE(center_failed) << off.out;
-  EXPECT_NE(off.err.find("acceptance failed: center_max"), std::string::npos) << off.err;
+  EXPECT_TRUE(residual_failed) << off.out;
+  EXPECT_NE(off.err.find("acceptance failed: residual_rms_max"), std::string::npos) << off.err;
   EXPECT_NE(off.err.find("not verified"), std::string::npos) << off.err;
   EXPECT_NE(off.err.find("calibrate again from a full rotation"), std::string::npos) << off.err;
 
-  const RunResult loose = run_tool(
-      "verify", {"--calibration", result.string(), "--accept", "center_max=2", moved.string()});
+  const RunResult loose = run_tool("verify", {"--calibration", result.string(), "--accept",
+                                              "residual_rms_max=2", moved.string()});
   EXPECT_EQ(loose.exit_status, 0) << loose.err;
+}
+
+// The default limits measure the samples against the calibration's own sphere, so a right
+// calibration verifies on a small turn too, where a sphere fitted to the samples drifts: the
+// capture's samples within 25 degrees of one direction.
+TEST_F(FitCommand, VerifyWithoutAcceptPassesARightCalibrationOnASmallTurn) {
+  const RunResult fit = run({"--units", "gauss", kCkExplorer});
+  ASSERT_EQ(fit.exit_status, 0) << fit.err;
+  const fs::path result = write_file("result.json", fit.out);
+  const json c = json::parse(fit.out).at("calibration");
+  Eigen::Matrix3d K;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) K(i, j) = c.at("K").at(i).at(j).get<double>();
+  const Eigen::Vector3d b(c.at("b").at(0).get<double>(), c.at("b").at(1).get<double>(),
+                          c.at("b").at(2).get<double>());
+  std::istringstream in(slurp(kCkExplorer));
+  std::string line;
+  std::getline(in, line);
+  std::string cap = line + "\n";
+  std::optional<Eigen::Vector3d> axis;
+  int kept = 0;
+  while (std::getline(in, line)) {
+    std::vector<double> v;
+    std::istringstream fields(line);
+    for (std::string field; std::getline(fields, field, ',');) v.push_back(std::stod(field));
+    const Eigen::Vector3d direction =
+        (K * (Eigen::Vector3d(v.at(3), v.at(4), v.at(5)) - b)).normalized();
+    if (!axis) axis = direction;
+    if (direction.dot(*axis) < std::cos(25 * std::numbers::pi / 180)) continue;
+    cap += line + "\n";
+    ++kept;
+  }
+  ASSERT_GE(kept, 30);
+  const fs::path small = write_file("small-turn.csv", cap);
+  const RunResult v = run_tool("verify", {"--calibration", result.string(), small.string()});
+  EXPECT_EQ(v.exit_status, 0) << v.err << v.out;
+  const json checks = json::parse(v.out).at("acceptance").at("checks");
+  bool residual_checked = false;
+  for (const json& check : checks) {
+    EXPECT_NE(check.at("name"), "center_max") << checks.dump();
+    if (check.at("name") == "residual_rms_max") residual_checked = check.at("pass").get<bool>();
+  }
+  EXPECT_TRUE(residual_checked) << checks.dump();
 }
 
 // Samples whose unit was given are converted: a field mismatch then is no unit to give, and the

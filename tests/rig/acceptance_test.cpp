@@ -171,6 +171,31 @@ TEST(Acceptance, VerdictsAreAllowedByNameAndApplyToFitsOnly) {
         << name;
 }
 
+// residual_rms_max measures samples against a stored calibration's sphere, which only a
+// verification has: set for a fit it is refused, and a config's limit is dropped from a fit's.
+TEST(Acceptance, TheResidualLimitAppliesToVerificationsOnly) {
+  AcceptanceLimits limits = magcal::report::parse_acceptance_list("residual_rms_max=0.05");
+  EXPECT_EQ(message([&] { magcal::report::check_limits_apply(limits, AcceptanceDocument::fit); }),
+            "acceptance residual_rms_max applies to verifications only: a fit's result has no "
+            "stored calibration to measure the samples against (use radius_std_max)");
+  EXPECT_EQ(message([&] {
+              magcal::report::check_limits_apply(limits, AcceptanceDocument::verification);
+            }),
+            "(no error)");
+  EXPECT_FALSE(magcal::report::limits_for(limits, AcceptanceDocument::fit).residual_rms_max);
+  EXPECT_EQ(magcal::report::limits_for(limits, AcceptanceDocument::verification).residual_rms_max,
+            0.05);
+  EXPECT_FALSE(magcal::report::limit_applies_to("residual_rms_max", AcceptanceDocument::fit));
+  // Judged by residuals.rms over the target field.
+  json verification = {{"calibration", {{"target_field", 2.0}}}, {"residuals", {{"rms", 0.08}}}};
+  const json a = evaluate_acceptance(verification, limits);
+  ASSERT_NE(check(a, "residual_rms_max"), nullptr) << a;
+  EXPECT_DOUBLE_EQ((*check(a, "residual_rms_max"))["value"].get<double>(), 0.04);
+  EXPECT_TRUE((*check(a, "residual_rms_max"))["pass"].get<bool>());
+  verification["residuals"]["rms"] = 0.2;
+  EXPECT_FALSE(evaluate_acceptance(verification, limits)["pass"].get<bool>());
+}
+
 TEST(Acceptance, AMissingValueFailsWithAReasonNeverANumber) {
   AcceptanceLimits limits;
   limits.coverage_min = 0.5;

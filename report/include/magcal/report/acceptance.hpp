@@ -18,12 +18,15 @@ namespace magcal::report {
 struct AcceptanceLimits {
   std::optional<double> radius_std_max;  // verification.radius_std, calibrated units
   std::optional<double> center_max;      // |verification.center|, calibrated units
-  std::optional<double> radius_min;      // verification.radius, calibrated units
-  std::optional<double> radius_max;      // verification.radius, calibrated units
-  std::optional<double> coverage_min;    // coverage.fraction, 0..1
-  std::optional<double> b_stddev_max;    // largest |calibration.b_stddev[i]|, µT
-  std::optional<double> field_ut_min;    // field magnitude the samples show, µT
-  std::optional<double> field_ut_max;    // field magnitude the samples show, µT
+  // residuals.rms, the calibrated samples' RMS distance from the calibration's sphere (|C| -
+  // target), calibrated units: verifications only (a fit's result has no stored calibration).
+  std::optional<double> residual_rms_max;
+  std::optional<double> radius_min;    // verification.radius, calibrated units
+  std::optional<double> radius_max;    // verification.radius, calibrated units
+  std::optional<double> coverage_min;  // coverage.fraction, 0..1
+  std::optional<double> b_stddev_max;  // largest |calibration.b_stddev[i]|, µT
+  std::optional<double> field_ut_min;  // field magnitude the samples show, µT
+  std::optional<double> field_ut_max;  // field magnitude the samples show, µT
   // Allowed quality.verdict values (fits only: a verification has no verdict of its own).
   std::optional<std::vector<std::string>> verdicts;
 
