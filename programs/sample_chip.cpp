@@ -33,7 +33,7 @@ void apply_chip_option(input::SampleFile& file, std::optional<protocol::Chip> ch
                        const std::string& name) {
   if (!chip) return;
   const std::string named(protocol::to_string(*chip));
-  if (!file.chip.empty() && file.chip != named)
+  if (!file.chip.empty() && protocol::parse_chip(file.chip) != chip)
     throw InputError(name + ": the file names the chip " + file.chip + ", --chip " + named);
   file.chip = named;
   file.chip_source = ChipSource::configured;

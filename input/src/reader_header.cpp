@@ -4,6 +4,7 @@
 #include <string>
 
 #include "column_names.hpp"
+#include "magcal/enum_names.hpp"
 #include "numbers.hpp"
 #include "sample_reader.hpp"
 #include "text_fields.hpp"
@@ -28,7 +29,7 @@ void SampleFileReader::take_chip_comment(std::string_view comment, std::size_t l
     }
   }
   const std::string line = "line " + std::to_string(line_number);
-  if (chip_line_ != 0 && name != file_.chip) {
+  if (chip_line_ != 0 && !same_name_any_case(name, file_.chip)) {
     throw SampleFileError(line_number, line + " names the chip " + in_quotes(name) + ", line " +
                                            std::to_string(chip_line_) + " " +
                                            in_quotes(file_.chip) +

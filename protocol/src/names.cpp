@@ -56,7 +56,7 @@ std::optional<Format> parse_format(const std::string& text) {
 }
 
 std::optional<Chip> parse_chip(const std::string& text) {
-  return parse_name(kChipNames, text);
+  return parse_name_any_case(kChipNames, text);
 }
 
 Units output_units(const DecoderOptions& options, Format detected) {

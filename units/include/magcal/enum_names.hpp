@@ -34,6 +34,27 @@ constexpr std::optional<Enum> parse_name(const EnumName<Enum> (&table)[N], std::
   return std::nullopt;
 }
 
+// Whether `a` and `b` are one name but for ASCII case: the one rule for the names a person types
+// (units, chips, drivers: "UT" is uT, "QMC5883L" is qmc5883l).
+constexpr bool same_name_any_case(std::string_view a, std::string_view b) {
+  const auto lower = [](char c) {
+    return c >= 'A' && c <= 'Z' ? static_cast<char>(c - 'A' + 'a') : c;
+  };
+  if (a.size() != b.size()) return false;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (lower(a[i]) != lower(b[i])) return false;
+  return true;
+}
+
+// The value spelled `text` in any case (same_name_any_case), or nullopt.
+template <class Enum, std::size_t N>
+constexpr std::optional<Enum> parse_name_any_case(const EnumName<Enum> (&table)[N],
+                                                  std::string_view text) {
+  for (const EnumName<Enum>& row : table)
+    if (same_name_any_case(text, row.name)) return row.value;
+  return std::nullopt;
+}
+
 // The printed spelling of every value of `table` but those in `except`, in the table's order,
 // joined by ", " ("binary, ascii, motioncal"): what an error lists as accepted. Aliases are
 // left out.

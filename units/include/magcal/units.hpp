@@ -10,6 +10,8 @@
 #include <string>
 #include <string_view>
 
+#include "magcal/enum_names.hpp"
+
 namespace magcal {
 
 enum class Unit {
@@ -59,12 +61,10 @@ inline std::string unit_names() {
 
 // Accepts every alias of kUnits in any case ("uT", "ut", "µT", "microtesla", "mG", ...).
 inline std::optional<Unit> parse_unit(std::string_view text) {
-  std::string lower(text);
-  for (char& c : lower) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  if (lower.empty()) return std::nullopt;
+  if (text.empty()) return std::nullopt;
   for (const UnitInfo& info : kUnits)
     for (const char* alias : info.aliases)
-      if (*alias != '\0' && lower == alias) return info.unit;
+      if (*alias != '\0' && same_name_any_case(text, alias)) return info.unit;
   return std::nullopt;
 }
 

@@ -191,7 +191,7 @@ std::unique_ptr<Decoder> make_decoder(const DecoderOptions& options);
 const char* to_string(Format format);  // "binary", "ascii", "motioncal", "auto"
 const char* to_string(Chip chip);      // "hmc5883l", "qmc5883l"
 std::optional<Format> parse_format(const std::string& text);  // also accepts "automatic"
-std::optional<Chip> parse_chip(const std::string& text);
+std::optional<Chip> parse_chip(const std::string& text);      // any case, as units
 // What parse_format (but `except`) and parse_chip take, as printed: "binary, ascii, motioncal,
 // auto" and "hmc5883l, qmc5883l".
 std::string format_names(std::initializer_list<Format> except = {});
