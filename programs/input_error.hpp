@@ -21,10 +21,11 @@ class InputError : public std::runtime_error {
 
 // The whole text of a side file of a command (a result JSON, acceptance limits, a token), when
 // it is a regular file of at most `max_bytes`; otherwise an InputError "OPTION: PATH: why".
+// A leading UTF-8 byte order mark is dropped (input::read_small_text_file).
 inline std::string read_side_file(std::string_view option, const std::string& path,
                                   std::size_t max_bytes = input::kMaxJsonFileBytes) {
   try {
-    return input::read_small_file(path, max_bytes).text;
+    return input::read_small_text_file(path, max_bytes).text;
   } catch (const input::SmallFileError& error) {
     throw InputError(std::string(option) + ": " + error.what());
   }

@@ -292,13 +292,11 @@ void apply_config_file(const std::string& path, Options& options) {
   // start-up (or a reload) with a reason, never block it or read as an empty file.
   std::string text;
   try {
-    text = input::read_small_file(path, input::kMaxConfigFileBytes).text;
+    // Editors on Windows start a UTF-8 file with a byte order mark; it is not part of a key.
+    text = input::read_small_text_file(path, input::kMaxConfigFileBytes).text;
   } catch (const input::SmallFileError& error) {
     throw OptionsError(std::string("config file: ") + error.what());
   }
-  // Editors on Windows start a UTF-8 file with a byte order mark; it is not part of a key.
-  constexpr std::string_view kUtf8Bom = "\xEF\xBB\xBF";
-  if (std::string_view(text).substr(0, kUtf8Bom.size()) == kUtf8Bom) text.erase(0, kUtf8Bom.size());
   std::istringstream in(text);
   std::string line;
   bool in_acceptance = false;  // after an [acceptance] line

@@ -7,6 +7,7 @@
 #include <cerrno>
 #include <cstring>
 
+#include "byte_order_marks.hpp"
 #include "magcal/input/regular_file.hpp"
 
 namespace magcal::input {
@@ -103,6 +104,18 @@ SmallFile read_small_file(const std::string& path, std::size_t max_bytes) {
   SmallFileRead read = read_file(path, max_bytes);
   if (!read.ok()) throw SmallFileError(read.message);
   return SmallFile{std::move(read.text), read.mode};
+}
+
+SmallFile read_small_text_file(const std::string& path, std::size_t max_bytes) {
+  SmallFile file = read_small_file(path, max_bytes);
+  if (const detail::ByteOrderMark* mark = detail::find_byte_order_mark(file.text)) {
+    if (mark->encoding != detail::kUtf8)
+      throw SmallFileError(path + ": starts with a " + std::string(mark->name) +
+                           " byte order mark; save it as UTF-8 (iconv -f " +
+                           std::string(mark->encoding) + " -t UTF-8)");
+    file.text.erase(0, mark->bytes.size());
+  }
+  return file;
 }
 
 }  // namespace magcal::input

@@ -50,6 +50,12 @@ struct SmallFile {
 // read_file with a bound, for callers that stop on any failure: throws SmallFileError.
 SmallFile read_small_file(const std::string& path, std::size_t max_bytes);
 
+// read_small_file for a text file of settings (--accept limits, magcald's config): its text
+// without the UTF-8 byte-order mark an editor saving "UTF-8 with BOM" writes and does not show,
+// dropped as the sample reader drops it (else the first key reads as "\ufeffcoverage_min");
+// throws SmallFileError for another mark (UTF-16: not UTF-8 text).
+SmallFile read_small_text_file(const std::string& path, std::size_t max_bytes);
+
 // The bounds of the callers: JSON results and limits of the tools, magcald's config file.
 inline constexpr std::size_t kMaxJsonFileBytes = std::size_t{16} << 20;
 inline constexpr std::size_t kMaxConfigFileBytes = std::size_t{1} << 20;
