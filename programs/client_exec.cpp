@@ -17,28 +17,37 @@ namespace magcal::programs {
 
 namespace {
 
-// Next to this program (the build tree), else in the install's libexec dir.
-std::filesystem::path client_path() {
+// Where magcal-client is looked for: next to this program (the build tree), else in the
+// install's libexec dir relative to it. Not on PATH (libexec is not on it, and a magcal-client
+// found there may be another version's, whose options differ) nor in a build tree's path
+// compiled in (a copied binary would run a client rebuilt since).
+std::vector<std::filesystem::path> client_paths() {
   std::error_code error;
   const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", error);
   const std::filesystem::path dir = error ? std::filesystem::path(".") : self.parent_path();
-  const std::filesystem::path sibling = dir / "magcal-client";
-  if (access(sibling.c_str(), X_OK) == 0) return sibling;
-  return dir / MAGCAL_CLIENT_FROM_BINDIR / "magcal-client";
+  return {dir / "magcal-client", dir / MAGCAL_CLIENT_FROM_BINDIR / "magcal-client"};
 }
 
 }  // namespace
 
 int exec_client(int argc, char** argv) {
-  const std::filesystem::path path = client_path();
+  const std::vector<std::filesystem::path> paths = client_paths();
+  const std::filesystem::path& path = access(paths[0].c_str(), X_OK) == 0 ? paths[0] : paths[1];
   std::vector<char*> args;
   std::string name = "magcal-client";
   args.push_back(name.data());
   for (int i = 0; i < argc; ++i) args.push_back(argv[i]);
   args.push_back(nullptr);
   execv(path.c_str(), args.data());
-  std::fprintf(stderr, "magcal %s: cannot run %s: %s\n", argc > 0 ? argv[0] : "", path.c_str(),
-               std::strerror(errno));
+  const int why = errno;
+  std::fprintf(stderr,
+               "magcal %s: cannot run magcal-client, which carries out magcal run and magcal "
+               "verify --daemon: looked for %s (beside magcal, as in the build tree) and %s (an "
+               "installed magcal's): %s. The magcal package installs it; a build has it beside "
+               "magcal (build/programs/magcal-client): run that magcal, or copy magcal-client "
+               "beside this one\n",
+               argc > 0 ? argv[0] : "", paths[0].c_str(), paths[1].lexically_normal().c_str(),
+               std::strerror(why));
   return 2;
 }
 
