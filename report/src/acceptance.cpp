@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "magcal/cli/text.hpp"
+#include "magcal/report/report.hpp"
 #include "magcal/units.hpp"
 
 namespace magcal::report {
@@ -59,9 +60,10 @@ Reading ut_per_result_unit(const json& result) {
   const std::optional<Unit> unit = parse_unit(name);
   const std::optional<double> factor =
       unit ? conversion_factor(*unit, Unit::microtesla) : std::nullopt;
-  if (!factor)
-    return {std::nullopt,
-            "the result is in " + name + ", which cannot be converted to µT (fit with --units)"};
+  if (!factor && unit && *unit != Unit::unknown)
+    return {std::nullopt, result_units_phrase(*unit) +
+                              ", which cannot be converted to µT (fit samples in uT, gauss or mG)"};
+  if (!factor) return {std::nullopt, result_units_phrase(Unit::unknown) + " (uT, gauss or mG)"};
   return {*factor, {}};
 }
 
