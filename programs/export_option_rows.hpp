@@ -40,15 +40,15 @@ std::vector<cli::Option<Target>> export_option_rows(std::string_view driver_defa
   constexpr auto set = set_export<Target, export_of>;
   static const std::string driver_help =
       "ardupilot/px4: the autopilot driver whose frame to write for: " + report::driver_names();
+  static const std::string orient_help =
+      "ardupilot/px4: the rotation, " + report::orientation_rule() +
+      ", the format's own (COMPASS_ORIENT / CAL_MAG0_ROT; internal: the board's "
+      "AHRS_ORIENTATION / SENS_BOARD_ROT, set on the vehicle, which changes no px4 value)";
   return {
       {{"driver", "D", driver_default, driver_help}, [](Target& o, V v) { set(o, "driver", v); }},
       {{"external", "", "internal", "ardupilot/px4: the compass is external"},
        [](Target& o, V) { set(o, "external", "true"); }},
-      {{"orient", "N", "0",
-        "ardupilot/px4: ArduPilot Rotation value 0..37 (COMPASS_ORIENT / CAL_MAG0_ROT; "
-        "internal: the board's AHRS_ORIENTATION / SENS_BOARD_ROT, set on the vehicle, which "
-        "changes no px4 value)"},
-       [](Target& o, V v) { set(o, "orient", v); }},
+      {{"orient", "N", "0", orient_help}, [](Target& o, V v) { set(o, "orient", v); }},
   };
 }
 

@@ -1,7 +1,7 @@
 // `magcal fit [options] FILE|-`: fit a calibration to a file of samples, print the result JSON
 // (the same JSON as the daemon's /result) or an export of it on stdout.
-// Exit status: 0 a result (any verdict; with --accept: passed), 1 a refusal, 2 a usage or input
-// error, 3 a result that fails --accept.
+// Exit status: 0 a result (any verdict; with --accept: passed), 1 a refusal (of the fit or of
+// the export), 2 a usage or input error, 3 a result that fails --accept.
 #include <algorithm>
 #include <charconv>
 #include <cmath>
@@ -40,9 +40,11 @@ constexpr const char* kFitUsageLine = "usage: magcal fit [options] FILE|-";
 constexpr const char* kFitAbout =
     "Fits a magnetometer calibration C = K (m - b) to the samples in FILE (or stdin with '-')\n"
     "and prints the result JSON on stdout. Exit status: 0 a result (read quality.verdict:\n"
-    "good, marginal or poor), 1 the data cannot determine a calibration (the refusal JSON is\n"
-    "printed on stdout), 2 a usage or input error (named on stderr), 3 the result fails\n"
-    "--accept (the failing checks are named on stderr).\n"
+    "good, marginal or poor), 1 a refusal: the data cannot determine a calibration (named on\n"
+    "stderr; with --format json, the default, the refusal JSON is printed on stdout, with\n"
+    "another format nothing is) or the --format target refuses it (an export refusal: named\n"
+    "on stderr, nothing on stdout), 2 a usage or input error (named on stderr), 3 the result\n"
+    "fails --accept (the failing checks are named on stderr).\n"
     "\n"
     "Input: one sample per line, numbers separated by commas and/or whitespace, or by ';' (then\n"
     "commas are decimal commas: \"1,5;2,5;3,5\"); every data line has as many fields as the\n"
@@ -227,6 +229,10 @@ FitCommandOptions parse_arguments(int argc, char** argv) {
   if (const std::string why = unused_export_options(options.format, options.export_options);
       !why.empty() && !options.help)
     throw cli::UsageError(why);
+  if (const std::string why =
+          report::export_options_problem(options.format, options.export_options);
+      !why.empty() && !options.help)
+    throw cli::UsageError("--" + why);
   return options;
 }
 
@@ -241,38 +247,42 @@ report::StoredPrior read_prior(const std::string& path) {
 }
 
 // The driver the exports take their frame from: the chip the file names ("# chip: ..." from GET
-// /samples), read through the driver table. Says on stderr when a frame that depends on the
-// driver is a guess: no --driver and a chip the file does not name, or names only as magcald's
-// default (a text device does not identify its chip, and no --chip named it).
+// /samples, any case), read through the driver table. Says on stderr, once, when a frame that
+// depends on the driver is a guess: no --driver and a chip the file does not name, names as no
+// driver knows it, or names only as magcald's default (a text device does not identify its
+// chip, and no --chip named it); a chip no driver knows is said even when the frame needs none.
 std::optional<report::Driver> export_chip(const FitCommandOptions& options,
                                           const input::SampleFile& file, const std::string& name) {
   const std::optional<report::Driver> chip = report::parse_driver(file.chip);
-  if (!file.chip.empty() && !chip) {
-    std::fprintf(stderr, "magcal fit: %s: warning: the file names the chip '%s', not one of %s\n",
-                 name.c_str(), file.chip.c_str(), report::driver_names().c_str());
-  }
+  const bool unknown_chip = !file.chip.empty() && !chip;
   if (options.export_options.driver ||
-      !report::export_frame_depends_on_driver(options.format, options.export_options.external))
+      !report::export_frame_depends_on_driver(options.format, options.export_options.external)) {
+    if (unknown_chip)
+      std::fprintf(stderr,
+                   "magcal fit: %s: warning: the file names the chip '%s', not one of %s; the "
+                   "result names no chip\n",
+                   name.c_str(), file.chip.c_str(), report::driver_names().c_str());
     return chip;
-  if (!chip) {
-    std::fprintf(stderr,
-                 "magcal fit: %s: warning: the %s export is written in the %s driver's frame, a "
-                 "guess: the file does not name its chip (GET /samples writes \"# chip: ...\"); "
-                 "give --driver, one of %s\n",
-                 name.c_str(), report::to_string(options.format),
-                 report::to_string(report::kDefaultDriver), report::driver_names().c_str());
-  } else if (chip_is_guess(file.chip_source)) {
-    std::fprintf(stderr,
-                 "magcal fit: %s: warning: the %s export is written in the %s driver's frame, a "
-                 "guess: the file's chip %s (\"# chip: %s (%s)\"); give --driver, one of %s\n",
-                 name.c_str(), report::to_string(options.format), report::to_string(*chip),
-                 file.chip_source == ChipSource::unrecorded
-                     ? "may be magcald's default: its session was saved by an older magcald, which "
-                       "did not record whether --chip named it"
-                     : "is magcald's default, neither identified by the device nor named by --chip",
-                 report::to_string(*chip), to_string(file.chip_source),
-                 report::driver_names().c_str());
   }
+  const std::string guess =
+      std::string("the ") + report::to_string(options.format) + " export is written in the " +
+      report::to_string(chip.value_or(report::kDefaultDriver)) + " driver's frame, a guess: ";
+  std::string why;
+  if (unknown_chip) {
+    why = "the file names the chip '" + file.chip + "', not one of the drivers";
+  } else if (!chip) {
+    why = "the file does not name its chip (GET /samples writes \"# chip: ...\")";
+  } else if (chip_is_guess(file.chip_source)) {
+    why = std::string("the file's chip ") +
+          (file.chip_source == ChipSource::unrecorded
+               ? "may be magcald's default: its session was saved by an older magcald, which "
+                 "did not record whether --chip named it"
+               : "is magcald's default, neither identified by the device nor named by --chip") +
+          " (\"# chip: " + report::to_string(*chip) + " (" + to_string(file.chip_source) + ")\")";
+  }
+  if (!why.empty())
+    std::fprintf(stderr, "magcal fit: %s: warning: %s%s; give --driver, one of %s\n", name.c_str(),
+                 guess.c_str(), why.c_str(), report::driver_names().c_str());
   return chip;
 }
 
@@ -312,7 +322,10 @@ int run(int argc, char** argv) {
   }
   if (!outcome.ok()) {
     const fit::FitRefusal& refusal = *outcome.refusal;
-    std::fputs((report::refusal_to_json(refusal).dump(2) + "\n").c_str(), stdout);
+    // An export's stdout is a file for the autopilot, as an export refusal's: only the JSON's
+    // refusal is written there.
+    if (options.format == report::ExportFormat::json)
+      std::fputs((report::refusal_to_json(refusal).dump(2) + "\n").c_str(), stdout);
     std::fprintf(stderr, "magcal fit: %s: cannot calibrate (%s): %s\n", name.c_str(),
                  fit::to_string(refusal.code), refusal.message.c_str());
     return 1;

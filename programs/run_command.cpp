@@ -247,6 +247,11 @@ RunOptions parse_arguments(int argc, char** argv) {
       o.export_format ? report::parse_export_format(*o.export_format) : std::nullopt;
   if (const std::string why = unused_export_options(format, o.export_options); !why.empty())
     throw cli::UsageError(why);
+  if (format) {
+    if (const std::string why = report::export_options_problem(*format, o.export_options);
+        !why.empty())
+      throw cli::UsageError("--" + why);
+  }
   return o;
 }
 

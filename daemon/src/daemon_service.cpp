@@ -353,6 +353,8 @@ Reply export_reply(const json& result, const std::optional<std::string>& format,
   }
   if (!export_format || *export_format == report::ExportFormat::json)
     return json_reply(200, result);
+  if (const std::string why = report::export_options_problem(*export_format, options); !why.empty())
+    return api_error(400, ApiError::bad_request, why);
   Reply reply;
   try {
     reply.text = report::render_export(result, *export_format, options);

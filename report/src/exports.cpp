@@ -54,6 +54,7 @@
 #include <Eigen/LU>
 
 #include "magcal/chip_source.hpp"
+#include "magcal/cli/text.hpp"
 #include "magcal/enum_names.hpp"
 #include "magcal/report/report.hpp"
 
@@ -297,28 +298,92 @@ std::string header_comment(const StoredCalibration& cal, const json& result, con
   return out;
 }
 
-// Degrees of roll, pitch and yaw of each ArduPilot Rotation enum value, as AP_Math/rotations.h
-// names them (ROTATION_ROLL_90_YAW_45 = 17 ...); PX4's rotation.h rot_lookup has the same rows.
-struct Euler {
+// Each autopilot's rotation enum, one row per value and autopilot: its name and its roll, pitch
+// and yaw in degrees. ArduPilot: AP_Math/rotations.h (enum Rotation, 0..43; what
+// Vector3::rotate in AP_Math/vector3.cpp does for each is the rotation by the named angles,
+// ROTATION_ROLL_90_PITCH_68_YAW_293 by 68.8 and 293.3). PX4: lib/conversion/rotation.h (enum
+// Rotation and rot_lookup, 0..47; get_rot_matrix takes rot_lookup's whole degrees, so its 38 is
+// 68 and 293). They agree up to 40 but on 38 and number different rotations from 41.
+struct RotationRow {
+  bool ardupilot, px4;
+  int value;
+  const char* name;
   double roll, pitch, yaw;
 };
-constexpr std::array<Euler, kMaxOrientation + 1> kRotations = {{
-    {0, 0, 0},     {0, 0, 45},    {0, 0, 90},    {0, 0, 135},   {0, 0, 180},   {0, 0, 225},
-    {0, 0, 270},   {0, 0, 315},   {180, 0, 0},   {180, 0, 45},  {180, 0, 90},  {180, 0, 135},
-    {0, 180, 0},   {180, 0, 225}, {180, 0, 270}, {180, 0, 315}, {90, 0, 0},    {90, 0, 45},
-    {90, 0, 90},   {90, 0, 135},  {270, 0, 0},   {270, 0, 45},  {270, 0, 90},  {270, 0, 135},
-    {0, 90, 0},    {0, 270, 0},   {0, 180, 90},  {0, 180, 270}, {90, 90, 0},   {180, 90, 0},
-    {270, 90, 0},  {90, 180, 0},  {270, 180, 0}, {90, 270, 0},  {180, 270, 0}, {270, 270, 0},
-    {90, 180, 90}, {90, 0, 270},
-}};
+constexpr RotationRow kRotations[] = {
+    {true, true, 0, "ROTATION_NONE", 0, 0, 0},
+    {true, true, 1, "ROTATION_YAW_45", 0, 0, 45},
+    {true, true, 2, "ROTATION_YAW_90", 0, 0, 90},
+    {true, true, 3, "ROTATION_YAW_135", 0, 0, 135},
+    {true, true, 4, "ROTATION_YAW_180", 0, 0, 180},
+    {true, true, 5, "ROTATION_YAW_225", 0, 0, 225},
+    {true, true, 6, "ROTATION_YAW_270", 0, 0, 270},
+    {true, true, 7, "ROTATION_YAW_315", 0, 0, 315},
+    {true, true, 8, "ROTATION_ROLL_180", 180, 0, 0},
+    {true, true, 9, "ROTATION_ROLL_180_YAW_45", 180, 0, 45},
+    {true, true, 10, "ROTATION_ROLL_180_YAW_90", 180, 0, 90},
+    {true, true, 11, "ROTATION_ROLL_180_YAW_135", 180, 0, 135},
+    {true, true, 12, "ROTATION_PITCH_180", 0, 180, 0},
+    {true, true, 13, "ROTATION_ROLL_180_YAW_225", 180, 0, 225},
+    {true, true, 14, "ROTATION_ROLL_180_YAW_270", 180, 0, 270},
+    {true, true, 15, "ROTATION_ROLL_180_YAW_315", 180, 0, 315},
+    {true, true, 16, "ROTATION_ROLL_90", 90, 0, 0},
+    {true, true, 17, "ROTATION_ROLL_90_YAW_45", 90, 0, 45},
+    {true, true, 18, "ROTATION_ROLL_90_YAW_90", 90, 0, 90},
+    {true, true, 19, "ROTATION_ROLL_90_YAW_135", 90, 0, 135},
+    {true, true, 20, "ROTATION_ROLL_270", 270, 0, 0},
+    {true, true, 21, "ROTATION_ROLL_270_YAW_45", 270, 0, 45},
+    {true, true, 22, "ROTATION_ROLL_270_YAW_90", 270, 0, 90},
+    {true, true, 23, "ROTATION_ROLL_270_YAW_135", 270, 0, 135},
+    {true, true, 24, "ROTATION_PITCH_90", 0, 90, 0},
+    {true, true, 25, "ROTATION_PITCH_270", 0, 270, 0},
+    {true, true, 26, "ROTATION_PITCH_180_YAW_90", 0, 180, 90},
+    {true, true, 27, "ROTATION_PITCH_180_YAW_270", 0, 180, 270},
+    {true, true, 28, "ROTATION_ROLL_90_PITCH_90", 90, 90, 0},
+    {true, true, 29, "ROTATION_ROLL_180_PITCH_90", 180, 90, 0},
+    {true, true, 30, "ROTATION_ROLL_270_PITCH_90", 270, 90, 0},
+    {true, true, 31, "ROTATION_ROLL_90_PITCH_180", 90, 180, 0},
+    {true, true, 32, "ROTATION_ROLL_270_PITCH_180", 270, 180, 0},
+    {true, true, 33, "ROTATION_ROLL_90_PITCH_270", 90, 270, 0},
+    {true, true, 34, "ROTATION_ROLL_180_PITCH_270", 180, 270, 0},
+    {true, true, 35, "ROTATION_ROLL_270_PITCH_270", 270, 270, 0},
+    {true, true, 36, "ROTATION_ROLL_90_PITCH_180_YAW_90", 90, 180, 90},
+    {true, true, 37, "ROTATION_ROLL_90_YAW_270", 90, 0, 270},
+    {true, false, 38, "ROTATION_ROLL_90_PITCH_68_YAW_293", 90, 68.8, 293.3},
+    {false, true, 38, "ROTATION_ROLL_90_PITCH_68_YAW_293", 90, 68, 293},
+    {true, true, 39, "ROTATION_PITCH_315", 0, 315, 0},
+    {true, true, 40, "ROTATION_ROLL_90_PITCH_315", 90, 315, 0},
+    {true, false, 41, "ROTATION_PITCH_7", 0, 7, 0},
+    {true, false, 42, "ROTATION_ROLL_45", 45, 0, 0},
+    {true, false, 43, "ROTATION_ROLL_315", 315, 0, 0},
+    {false, true, 41, "ROTATION_ROLL_270_YAW_180", 270, 0, 180},
+    {false, true, 42, "ROTATION_ROLL_270_YAW_270", 270, 0, 270},
+    {false, true, 43, "ROTATION_PITCH_90_YAW_180", 0, 90, 180},
+    {false, true, 44, "ROTATION_PITCH_9_YAW_180", 0, 9, 180},
+    {false, true, 45, "ROTATION_PITCH_45", 0, 45, 0},
+    {false, true, 46, "ROTATION_ROLL_270_YAW_225", 270, 0, 225},
+    {false, true, 47, "ROTATION_ROLL_270_YAW_315", 270, 0, 315},
+};
+
+bool row_of(const RotationRow& row, ExportFormat format) {
+  return format == ExportFormat::ardupilot ? row.ardupilot : format == ExportFormat::px4 && row.px4;
+}
+
+const RotationRow* rotation_row(ExportFormat format, int orient) {
+  for (const RotationRow& row : kRotations)
+    if (row.value == orient && row_of(row, format)) return &row;
+  return nullptr;
+}
+
+int max_rotation(ExportFormat format) {
+  int most = -1;
+  for (const RotationRow& row : kRotations)
+    if (row_of(row, format)) most = std::max(most, row.value);
+  return most;
+}
 
 // R = Rz(yaw) Ry(pitch) Rx(roll), as ArduPilot's Matrix3::from_euler and PX4's Dcm(Eulerf).
-Eigen::Matrix3d rotation_matrix(int orient) {
-  if (orient < 0 || orient > kMaxOrientation) {
-    throw std::invalid_argument("orient must be an ArduPilot Rotation value from 0 to " +
-                                std::to_string(kMaxOrientation));
-  }
-  const Euler& e = kRotations[static_cast<std::size_t>(orient)];
+Eigen::Matrix3d euler_matrix(const RotationRow& e) {
   constexpr double kDegree = 3.14159265358979323846 / 180;
   const auto exact = [](double v) { return std::abs(v) < 1e-15 ? 0.0 : v; };  // no -0, no 6e-17
   const Eigen::Matrix3d r = (Eigen::AngleAxisd(e.yaw * kDegree, Eigen::Vector3d::UnitZ()) *
@@ -326,6 +391,13 @@ Eigen::Matrix3d rotation_matrix(int orient) {
                              Eigen::AngleAxisd(e.roll * kDegree, Eigen::Vector3d::UnitX()))
                                 .toRotationMatrix();
   return r.unaryExpr(exact);
+}
+
+// ArduPilot's rotation `orient` (the probe and driver turns, COMPASS_ORIENT); checked before.
+Eigen::Matrix3d rotation_matrix(int orient) {
+  const RotationRow* row = rotation_row(ExportFormat::ardupilot, orient);
+  if (!row) throw std::logic_error("orient " + std::to_string(orient) + " was not checked");
+  return euler_matrix(*row);
 }
 
 Eigen::Matrix3d axes(std::initializer_list<double> rows) {
@@ -416,8 +488,8 @@ PhysicalCalibration physical(const StoredCalibration& cal, Unit target, const ch
   const std::optional<double> factor = conversion_factor(cal.units, target);
   if (!factor || !is_physical(cal.units)) {
     throw ExportRefused(ExportRefusal::units_not_physical,
-                        std::string("the result is in ") + to_string(cal.units) + "; " + who +
-                            " needs a field in " + to_string(target) +
+                        result_units_phrase(cal.units) + "; " + who + " needs a field in " +
+                            to_string(target) +
                             ": fit samples in uT, gauss or mG (the daemon converts binary "
                             "frames by their gain; `magcal fit --units`)");
   }
@@ -673,7 +745,8 @@ std::string render_px4(const StoredCalibration& cal, const json& result,
   const PhysicalCalibration p = physical(cal, Unit::gauss, "PX4");
   const Driver driver = driver_for(options, result);
   const DriverFacts& f = facts(driver);
-  (void)rotation_matrix(options.orient);  // validates the value; PX4 rotates after correcting
+  // PX4 rotates after correcting: the orientation changes no value (export_options_problem
+  // has checked it).
   const Eigen::Matrix3d d = options.external ? f.px4_external : f.px4_internal;
   const Eigen::Vector3d off = d * p.b;  // PX4 subtracts OFF
   const Eigen::Matrix3d s = d * p.A * d.transpose();
@@ -733,7 +806,7 @@ const char* to_string(Driver driver) {
 
 std::optional<Driver> parse_driver(const std::string& text) {
   for (const DriverFacts& row : driver_table())
-    if (text == row.name) return row.driver;
+    if (same_name_any_case(text, row.name)) return row.driver;
   return std::nullopt;
 }
 
@@ -761,13 +834,16 @@ constexpr EnumName<bool> kExternalNames[] = {
     {true, "true"}, {false, "false"}, {true, "1"}, {false, "0"}};
 
 bool set_export_option(ExportOptions& options, const std::string& name, const std::string& value) {
+  // Blanks around a value are dropped, as around every option value (cli::trim); the messages
+  // quote it as given.
+  const std::string text = cli::trim(value);
   if (name == "driver") {
-    const auto driver = parse_driver(value);
+    const auto driver = parse_driver(text);
     if (!driver)
       throw std::invalid_argument("driver '" + value + "' is not one of " + driver_names());
     options.driver = driver;
   } else if (name == "external") {
-    const auto external = parse_name(kExternalNames, value);
+    const auto external = parse_name(kExternalNames, text);
     if (!external) {
       std::string taken;  // every spelling, the aliases too: the error lists what parses
       for (const EnumName<bool>& row : kExternalNames)
@@ -776,18 +852,44 @@ bool set_export_option(ExportOptions& options, const std::string& name, const st
     }
     options.external = *external;
   } else if (name == "orient") {
-    // At most 3 digits: no sign, no spaces, nothing std::stoi would wrap.
-    const bool digits = !value.empty() && value.size() <= 3 &&
-                        value.find_first_not_of("0123456789") == std::string::npos;
-    const int orient = digits ? std::stoi(value) : -1;
-    if (orient < 0 || orient > kMaxOrientation)
-      throw std::invalid_argument("orient '" + value + "' is not an ArduPilot Rotation value 0.." +
-                                  std::to_string(kMaxOrientation));
+    // At most 3 digits: no sign, nothing std::stoi would wrap. Which values the format's
+    // autopilot defines is export_options_problem's check, once the format is known.
+    const bool digits = !text.empty() && text.size() <= 3 &&
+                        text.find_first_not_of("0123456789") == std::string::npos;
+    const int orient = digits ? std::stoi(text) : -1;
+    const int most =
+        std::max(max_rotation(ExportFormat::ardupilot), max_rotation(ExportFormat::px4));
+    if (orient < 0 || orient > most)
+      throw std::invalid_argument("orient '" + value + "' is not " + orientation_rule());
     options.orient = orient;
   } else {
     return false;
   }
   return true;
+}
+
+std::string orientation_rule() {
+  return "an ArduPilot Rotation value 0.." + std::to_string(max_rotation(ExportFormat::ardupilot)) +
+         " (AP_Math/rotations.h) or a PX4 one 0.." +
+         std::to_string(max_rotation(ExportFormat::px4)) + " (lib/conversion/rotation.h)";
+}
+
+std::string export_options_problem(ExportFormat format, const ExportOptions& options) {
+  if (!export_takes_options(format) || rotation_row(format, options.orient)) return {};
+  const bool ardupilot = format == ExportFormat::ardupilot;
+  return "orient " + std::to_string(options.orient) + " is not " +
+         (ardupilot ? "an ArduPilot Rotation value (0.." : "a PX4 rotation value (0..") +
+         std::to_string(max_rotation(format)) + "); " +
+         (ardupilot
+              ? "PX4 numbers its rotations up to " + std::to_string(max_rotation(ExportFormat::px4))
+              : "ArduPilot numbers its rotations up to " +
+                    std::to_string(max_rotation(ExportFormat::ardupilot)));
+}
+
+std::optional<AutopilotRotation> autopilot_rotation(ExportFormat format, int orient) {
+  const RotationRow* row = rotation_row(format, orient);
+  if (!row) return std::nullopt;
+  return AutopilotRotation{row->name, euler_matrix(*row)};
 }
 
 Eigen::Matrix3d symmetric_soft_iron(const Eigen::Matrix3d& K) {
@@ -885,6 +987,8 @@ std::string export_refusal_codes() {
 
 std::string render_export(const nlohmann::json& result_json, ExportFormat format,
                           const ExportOptions& options) {
+  if (const std::string why = export_options_problem(format, options); !why.empty())
+    throw std::invalid_argument(why);
   const StoredCalibration cal = read_calibration(result_json);
   switch (format) {
     case ExportFormat::json:

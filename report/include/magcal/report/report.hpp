@@ -50,6 +50,14 @@ inline std::optional<Units> parse_units(const std::string& text) {
   return magcal::parse_unit(text);
 }
 
+// How a refusal names a result's unit that no field can be had from: "the result is in counts",
+// and for unknown (`magcal fit` without --units) "the result's units are not known: give
+// --units".
+inline std::string result_units_phrase(Units units) {
+  if (units == Units::unknown) return "the result's units are not known: give --units";
+  return std::string("the result is in ") + to_string(units);
+}
+
 // The result JSON documented in README.md ("calibration", "verification", "uncalibrated",
 // "noise", "coverage", "samples", "quality"). Contains no NaN/Inf.
 nlohmann::json result_to_json(const fit::FitResult& result, const ResultContext& context = {});
@@ -96,7 +104,8 @@ const char* to_string(ExportFormat format);
 // The autopilot driver whose frame an export is written for (its axis change and gain).
 enum class Driver { hmc5883l, qmc5883l };
 const char* to_string(Driver driver);
-std::optional<Driver> parse_driver(const std::string& text);  // the table's names only
+// The table's names only, in any case (same_name_any_case, as units and chips).
+std::optional<Driver> parse_driver(const std::string& text);
 // What parse_driver takes, as printed: "hmc5883l, qmc5883l".
 std::string driver_names();
 
@@ -107,12 +116,28 @@ inline constexpr Driver kDefaultDriver = Driver::hmc5883l;
 struct ExportOptions {
   std::optional<Driver> driver;  // default: the result's "chip", else kDefaultDriver
   bool external = false;         // COMPASS_EXTERNAL / an external PX4 bus
-  // ArduPilot Rotation enum value (AP_Math/rotations.h; PX4's enum has the same numbers for
-  // these): COMPASS_ORIENT / CAL_MAG0_ROT for an external compass, the board's
-  // AHRS_ORIENTATION / SENS_BOARD_ROT for an internal one. 0..kMaxOrientation.
+  // The autopilot's rotation enum value (ArduPilot's AP_Math/rotations.h, PX4's
+  // lib/conversion/rotation.h: the same up to 40 but 38, then each its own): COMPASS_ORIENT /
+  // CAL_MAG0_ROT for an external compass, the board's AHRS_ORIENTATION / SENS_BOARD_ROT for an
+  // internal one. export_options_problem says whether the format's autopilot has it.
   int orient = 0;
 };
-inline constexpr int kMaxOrientation = 37;
+
+// What set_export_option takes for "orient", as printed: "an ArduPilot Rotation value 0..43
+// (AP_Math/rotations.h) or a PX4 one 0..47 (lib/conversion/rotation.h)".
+std::string orientation_rule();
+// Why `options` do not fit `format` (an orient its autopilot does not define), or empty.
+// render_export throws std::invalid_argument with it; callers check first, a usage error.
+std::string export_options_problem(ExportFormat format, const ExportOptions& options);
+
+// The rotation `format`'s autopilot names `orient` (ardupilot or px4), as its source defines it:
+// the enum's name and the matrix taking sensor axes to the rotated ones. nullopt for a value
+// that autopilot does not define, or another format.
+struct AutopilotRotation {
+  const char* name;  // "ROTATION_ROLL_90_PITCH_315"
+  Eigen::Matrix3d matrix;
+};
+std::optional<AutopilotRotation> autopilot_rotation(ExportFormat format, int orient);
 
 // True when `format` is written in an autopilot's frame, so the export options (driver,
 // external, orient) mean something to it; json and c are in the datasheet's axes and take none.
