@@ -9,10 +9,12 @@
 #include <set>
 #include <sstream>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include <gtest/gtest.h>
 #include <Eigen/Cholesky>
+#include <Eigen/Geometry>
 #include <Eigen/LU>
 
 #include "magcal/report/acceptance.hpp"
@@ -128,10 +130,76 @@ void expect_near_relative(const Eigen::Vector3d& actual, const Eigen::Vector3d& 
       << what << ": " << actual.transpose() << " vs " << expected.transpose();
 }
 
+// The angles a rotation's name says ("ROTATION_ROLL_90_PITCH_315": roll 90, pitch 315), read
+// from the name alone, so the table's numbers are checked against its names.
+Eigen::Matrix3d rotation_by_name(const std::string& name) {
+  double roll = 0, pitch = 0, yaw = 0;
+  std::istringstream parts(name.substr(std::string("ROTATION_").size()));
+  std::string axis, degrees;
+  while (std::getline(parts, axis, '_') && axis != "NONE" && std::getline(parts, degrees, '_')) {
+    (axis == "ROLL" ? roll : axis == "PITCH" ? pitch : yaw) = std::stod(degrees);
+    EXPECT_TRUE(axis == "ROLL" || axis == "PITCH" || axis == "YAW") << name;
+  }
+  const double d = std::numbers::pi / 180;
+  return (Eigen::AngleAxisd(yaw * d, Eigen::Vector3d::UnitZ()) *
+          Eigen::AngleAxisd(pitch * d, Eigen::Vector3d::UnitY()) *
+          Eigen::AngleAxisd(roll * d, Eigen::Vector3d::UnitX()))
+      .toRotationMatrix();
+}
+
+// Every value each autopilot's source defines, and no other, is the rotation its name says:
+// ArduPilot's AP_Math/rotations.h 0..43, PX4's lib/conversion/rotation.h 0..47 (its
+// get_rot_matrix is the Euler rotation of rot_lookup's whole degrees). ArduPilot's 38 is not
+// its name's whole degrees: its Vector3::rotate case (AP_Math/vector3.cpp) is this matrix.
+TEST(ExportOptions, EachAutopilotsRotationsAreWhatItsSourceDefines) {
+  const std::map<int, std::string> ardupilot_from_38 = {{38, "ROTATION_ROLL_90_PITCH_68_YAW_293"},
+                                                        {39, "ROTATION_PITCH_315"},
+                                                        {40, "ROTATION_ROLL_90_PITCH_315"},
+                                                        {41, "ROTATION_PITCH_7"},
+                                                        {42, "ROTATION_ROLL_45"},
+                                                        {43, "ROTATION_ROLL_315"}};
+  const std::map<int, std::string> px4_from_38 = {
+      {38, "ROTATION_ROLL_90_PITCH_68_YAW_293"}, {39, "ROTATION_PITCH_315"},
+      {40, "ROTATION_ROLL_90_PITCH_315"},        {41, "ROTATION_ROLL_270_YAW_180"},
+      {42, "ROTATION_ROLL_270_YAW_270"},         {43, "ROTATION_PITCH_90_YAW_180"},
+      {44, "ROTATION_PITCH_9_YAW_180"},          {45, "ROTATION_PITCH_45"},
+      {46, "ROTATION_ROLL_270_YAW_225"},         {47, "ROTATION_ROLL_270_YAW_315"}};
+  Eigen::Matrix3d ardupilot_38;
+  ardupilot_38 << 0.143038972, 0.368776487, -0.918446381, -0.332132778, -0.856289421, -0.395545503,
+      -0.932323801, 0.361624570, 0;
+  for (const auto& [format, last, named] :
+       {std::tuple{ExportFormat::ardupilot, 43, &ardupilot_from_38},
+        std::tuple{ExportFormat::px4, 47, &px4_from_38}}) {
+    for (int value = 0; value <= last + 5; ++value) {
+      const auto rotation = autopilot_rotation(format, value);
+      ASSERT_EQ(rotation.has_value(), value <= last) << to_string(format) << " " << value;
+      if (!rotation) continue;
+      if (const auto it = named->find(value); it != named->end()) {
+        EXPECT_EQ(rotation->name, it->second) << value;
+      }
+      const bool special = format == ExportFormat::ardupilot && value == 38;
+      const Eigen::Matrix3d want = special ? ardupilot_38 : rotation_by_name(rotation->name);
+      EXPECT_LE((rotation->matrix - want).cwiseAbs().maxCoeff(), special ? 1e-6 : 1e-12)
+          << to_string(format) << " " << value << " " << rotation->name << "\n"
+          << rotation->matrix;
+    }
+    EXPECT_FALSE(autopilot_rotation(ExportFormat::c, 0));
+  }
+  // Two values each names the same way and turns the same way: the enums agree up to 40.
+  EXPECT_TRUE(autopilot_rotation(ExportFormat::px4, 37)
+                  ->matrix.isApprox(autopilot_rotation(ExportFormat::ardupilot, 37)->matrix));
+  ExportOptions options;
+  options.orient = 44;
+  EXPECT_NE(export_options_problem(ExportFormat::ardupilot, options), "");
+  EXPECT_EQ(export_options_problem(ExportFormat::px4, options), "");
+}
+
 TEST(ExportOptions, QueryParametersAndCliOptionsAreParsedOneWay) {
   ExportOptions options;
   EXPECT_TRUE(set_export_option(options, "driver", "qmc5883l"));
   EXPECT_TRUE(set_export_option(options, "external", "1"));
+  EXPECT_TRUE(set_export_option(options, "orient", " 38\t"));  // blanks dropped, as --columns'
+  EXPECT_EQ(options.orient, 38);
   EXPECT_TRUE(set_export_option(options, "orient", "37"));
   EXPECT_EQ(options.driver, Driver::qmc5883l);
   EXPECT_TRUE(options.external);
@@ -140,7 +208,7 @@ TEST(ExportOptions, QueryParametersAndCliOptionsAreParsedOneWay) {
   EXPECT_FALSE(options.external);
   EXPECT_FALSE(set_export_option(options, "format", "c"));  // not an export option: left alone
   // Out of range, signed, padded or too long: refused with the value named, options unchanged.
-  for (const char* orient : {"38", "-1", "+2", " 2", "0002", "", "99999999999"}) {
+  for (const char* orient : {"48", "-1", "+2", "2 2", "0002", "", "99999999999"}) {
     try {
       set_export_option(options, "orient", orient);
       ADD_FAILURE() << "orient '" << orient << "' accepted";

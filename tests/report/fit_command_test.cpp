@@ -1047,7 +1047,7 @@ TEST_F(FitCommand, EveryExportFormatIsPrinted) {
   EXPECT_EQ(refused.exit_status, 1) << refused.err;
   EXPECT_TRUE(refused.out.empty()) << refused.out;
   EXPECT_NE(refused.err.find("UNITS_NOT_PHYSICAL"), std::string::npos) << refused.err;
-  EXPECT_EQ(run({"--format", "px4", "--orient", "38", kBazhin}).exit_status, 2);
+  EXPECT_EQ(run({"--format", "px4", "--orient", "48", kBazhin}).exit_status, 2);
 }
 
 // --driver, --external and --orient set an autopilot's frame: with an output in the datasheet's
@@ -1137,6 +1137,131 @@ TEST_F(FitCommand, ThreeSamplesAreRefusedWithTheRefusalJsonAndAMessage) {
   EXPECT_FALSE(j.at("error").at("message").get<std::string>().empty());
   EXPECT_NE(r.err.find("cannot calibrate"), std::string::npos) << r.err;
   EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;  // one line
+}
+
+// An export's stdout goes into the autopilot's file (`> compass.parm`): a refused fit leaves it
+// empty, as a refused export does, and says why on stderr; --help says both refusals are exit 1.
+TEST_F(FitCommand, ARefusedFitWithAnExportFormatWritesNothingOnStdout) {
+  const fs::path three = write_file("three.txt", "1 2 3\n4 5 6\n7 8 10\n");
+  for (const char* format : {"ardupilot", "px4", "c"}) {
+    const RunResult r = run({"--format", format, "--units", "uT", three.string()});
+    EXPECT_EQ(r.exit_status, 1) << format << r.err;
+    EXPECT_EQ(r.out, "") << format;
+    EXPECT_NE(r.err.find("cannot calibrate (TOO_FEW_SAMPLES)"), std::string::npos) << r.err;
+  }
+  const RunResult json_out = run({"--format", "json", three.string()});
+  EXPECT_EQ(json_out.exit_status, 1);
+  EXPECT_EQ(json::parse(json_out.out).at("error").at("code"), "TOO_FEW_SAMPLES");
+  const RunResult help = run({"--help"});
+  EXPECT_NE(help.out.find("export refusal"), std::string::npos) << help.out;
+}
+
+// Chip and driver names are matched in any case, as units are: a file's "# chip: QMC5883L" is
+// the qmc5883l driver's frame, as --driver qmc5883l; an unknown chip is one warning that says
+// the frame is a guess and why.
+TEST_F(FitCommand, ChipAndDriverNamesAreTakenInAnyCaseAndAnUnknownChipIsOneWarning) {
+  const std::string samples = slurp(kCkExplorer);
+  const std::vector<std::string> px4 = {"--format", "px4",       "--units",
+                                        "gauss",    "--columns", "4,5,6"};
+  const auto with = [&](std::vector<std::string> args, const std::string& path) {
+    args.insert(args.begin(), px4.begin(), px4.end());
+    args.push_back(path);
+    return run(args);
+  };
+  const RunResult told = with({"--driver", "qmc5883l"}, kCkExplorer);
+  ASSERT_EQ(told.exit_status, 0) << told.err;
+  const std::string frame = "# Frame: the qmc5883l driver";
+  ASSERT_NE(told.out.find(frame), std::string::npos) << told.out;
+  const auto values = [](const std::string& out) { return out.substr(out.find("param set")); };
+  const RunResult upper = with({}, write_file("upper.csv", "# chip: QMC5883L\n" + samples));
+  ASSERT_EQ(upper.exit_status, 0) << upper.err;
+  EXPECT_NE(upper.out.find(frame), std::string::npos) << upper.out;
+  EXPECT_EQ(values(upper.out), values(told.out));
+  EXPECT_EQ(upper.err.find("warning"), std::string::npos) << upper.err;
+  const RunResult options = with({"--chip", "QMC5883L", "--driver", "QMC5883L"}, kCkExplorer);
+  ASSERT_EQ(options.exit_status, 0) << options.err;
+  EXPECT_EQ(values(options.out), values(told.out));
+  const RunResult unknown = with({}, write_file("lsm.csv", "# chip: lsm303\n" + samples));
+  ASSERT_EQ(unknown.exit_status, 0) << unknown.err;
+  EXPECT_EQ(std::count(unknown.err.begin(), unknown.err.end(), '\n'), 1) << unknown.err;
+  EXPECT_NE(unknown.err.find("names the chip 'lsm303'"), std::string::npos) << unknown.err;
+  EXPECT_NE(unknown.err.find("a guess"), std::string::npos) << unknown.err;
+  EXPECT_EQ(unknown.err.find("does not name its chip"), std::string::npos) << unknown.err;
+}
+
+// Each autopilot's own rotation values: ArduPilot's go to 43, PX4's to 47 (the two number
+// different rotations from 41); a value the format's autopilot lacks is a usage error naming
+// its range. Blanks around the value are dropped, as around --columns.
+TEST_F(FitCommand, OrientTakesEachAutopilotsOwnRotationValues) {
+  const std::vector<std::string> base = {"--units", "gauss", "--columns", "4,5,6", "--external"};
+  const auto with = [&](const std::string& format, const std::string& orient) {
+    std::vector<std::string> args = base;
+    for (const std::string& a : {std::string("--format"), format, std::string("--orient"), orient})
+      args.push_back(a);
+    args.push_back(kCkExplorer);
+    return run(args);
+  };
+  const RunResult ap = with("ardupilot", " 41");
+  ASSERT_EQ(ap.exit_status, 0) << ap.err;
+  EXPECT_NE(ap.out.find("\nCOMPASS_ORIENT,41\n"), std::string::npos) << ap.out;
+  const RunResult px4 = with("px4", "47");
+  ASSERT_EQ(px4.exit_status, 0) << px4.err;
+  EXPECT_NE(px4.out.find("param set CAL_MAG0_ROT 47\n"), std::string::npos) << px4.out;
+  const RunResult past = with("ardupilot", "44");
+  EXPECT_EQ(past.exit_status, 2);
+  EXPECT_EQ(past.out, "");
+  EXPECT_NE(past.err.find("(0..43)"), std::string::npos) << past.err;
+  EXPECT_EQ(with("px4", "48").exit_status, 2);
+}
+
+// A limits file saved as "UTF-8 with BOM" (and CRLF) reads as the same file without: the mark
+// is not part of its first key, with or without an [acceptance] line.
+TEST_F(FitCommand, AnAcceptFileWithAUtf8ByteOrderMarkIsReadWithoutIt) {
+  for (const std::string& text : {std::string("coverage_min = 0.5\r\n"),
+                                 std::string("[acceptance]\r\ncoverage_min = 0.5\r\n")}) {
+    const fs::path file = write_file("acc.conf", "\xEF\xBB\xBF" + text);
+    const RunResult r = run({"--accept", file.string(), kBazhin});
+    ASSERT_EQ(r.exit_status, 0) << r.err;
+    const json checks = json::parse(r.out).at("acceptance").at("checks");
+    ASSERT_EQ(checks.size(), 1U) << checks;
+    EXPECT_EQ(checks[0].at("limit"), 0.5) << checks;
+  }
+  const fs::path utf16 = write_file("acc16.conf", std::string("\xFF\xFE"
+                                                              "c\0=\0",
+                                                              6));
+  const RunResult r = run({"--accept", utf16.string(), kBazhin});
+  EXPECT_EQ(r.exit_status, 2);
+  EXPECT_NE(r.err.find("UTF-16"), std::string::npos) << r.err;
+}
+
+// Samples of no known unit: the refusals say so in words, and what to give.
+TEST_F(FitCommand, UnknownUnitsAreSaidAsNotKnownWithWhatToGive) {
+  const RunResult r = run({"--format", "ardupilot", kBazhin});
+  EXPECT_EQ(r.exit_status, 1);
+  EXPECT_NE(r.err.find("the result's units are not known: give --units"), std::string::npos)
+      << r.err;
+  EXPECT_EQ(r.err.find("in unknown"), std::string::npos) << r.err;
+  const RunResult accept = run({"--accept", "b_stddev_max=1", kBazhin});
+  EXPECT_EQ(accept.exit_status, 3) << accept.err;
+  EXPECT_NE(accept.err.find("the result's units are not known: give --units"), std::string::npos)
+      << accept.err;
+  EXPECT_EQ(accept.err.find("in unknown"), std::string::npos) << accept.err;
+}
+
+// magcal copied away from magcal-client says where it looked and where the client comes from.
+TEST_F(FitCommand, ACopiedMagcalSaysWhereMagcalClientIsLookedFor) {
+  const fs::path copy = dir_ / "bin" / "magcal";
+  fs::create_directories(copy.parent_path());
+  fs::copy_file(MAGCAL_PATH, copy);
+  const std::string command = shell_quote(copy.string()) + " run --help >/dev/null 2>" +
+                              shell_quote((dir_ / "err.txt").string());
+  const int status = std::system(command.c_str());
+  EXPECT_EQ(WIFEXITED(status) ? WEXITSTATUS(status) : -1, 2);
+  const std::string err = slurp(dir_ / "err.txt");
+  EXPECT_NE(err.find((dir_ / "bin" / "magcal-client").string()), std::string::npos) << err;
+  EXPECT_NE(err.find((dir_ / "libexec" / "magcal" / "magcal-client").string()), std::string::npos)
+      << err;
+  EXPECT_NE(err.find("The magcal package installs it"), std::string::npos) << err;
 }
 
 std::string bazhin_with(const std::string& extra_lines) {
