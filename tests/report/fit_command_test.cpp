@@ -1218,7 +1218,7 @@ TEST_F(FitCommand, OrientTakesEachAutopilotsOwnRotationValues) {
 // is not part of its first key, with or without an [acceptance] line.
 TEST_F(FitCommand, AnAcceptFileWithAUtf8ByteOrderMarkIsReadWithoutIt) {
   for (const std::string& text : {std::string("coverage_min = 0.5\r\n"),
-                                 std::string("[acceptance]\r\ncoverage_min = 0.5\r\n")}) {
+                                  std::string("[acceptance]\r\ncoverage_min = 0.5\r\n")}) {
     const fs::path file = write_file("acc.conf", "\xEF\xBB\xBF" + text);
     const RunResult r = run({"--accept", file.string(), kBazhin});
     ASSERT_EQ(r.exit_status, 0) << r.err;
