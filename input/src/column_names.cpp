@@ -120,6 +120,17 @@ bool is_index_spec(const std::string& spec) {
          std::all_of(spec.begin(), spec.end(), [](char c) { return c >= '0' && c <= '9'; });
 }
 
+std::vector<std::size_t> columns_named(const std::vector<std::string>& names,
+                                       std::string_view spec) {
+  if (const auto exact = std::find(names.begin(), names.end(), spec); exact != names.end())
+    return {static_cast<std::size_t>(exact - names.begin())};
+  const std::string wanted = normalised_name(spec);
+  std::vector<std::size_t> found;
+  for (std::size_t i = 0; i < names.size(); ++i)
+    if (!wanted.empty() && normalised_name(names[i]) == wanted) found.push_back(i);
+  return found;
+}
+
 std::optional<AxisColumn> unit_named_column(std::string_view name) {
   if (auto column = axis_unit_column(name)) return column;
   std::string_view base;
@@ -182,6 +193,22 @@ std::vector<std::string> parse_column_list(const std::string& text) {
   if (columns.size() != 3) {
     throw std::invalid_argument("--columns '" + text + "' needs exactly three columns, got " +
                                 std::to_string(columns.size()));
+  }
+  // One column written twice ("1,1,2", "mx,my,mx"). A name and the number of one column, or
+  // names alike but for case, show only against the header: the reader refuses those.
+  const auto column_number = [](const std::string& spec) {
+    const std::size_t digits = spec.find_first_not_of('0');
+    return digits == std::string::npos ? std::string("0") : spec.substr(digits);
+  };
+  for (std::size_t i = 0; i < 3; ++i) {
+    for (std::size_t j = i + 1; j < 3; ++j) {
+      const bool indices = detail::is_index_spec(columns[i]) && detail::is_index_spec(columns[j]);
+      if (indices ? column_number(columns[i]) == column_number(columns[j])
+                  : columns[i] == columns[j])
+        throw std::invalid_argument("--columns '" + text + "' gives " + (indices ? "column " : "") +
+                                    "'" + columns[j] +
+                                    "' twice: x, y and z need three different columns");
+    }
   }
   return columns;
 }

@@ -17,6 +17,12 @@ namespace magcal::input::detail {
 // A --columns entry that is a column number ("4"), not a name.
 bool is_index_spec(const std::string& spec);
 
+// The header's columns a --columns name gives: the first name written as it is, else every
+// name equal to it as the header's own names are compared (is_magnetometer_name: case and '_',
+// '.', '-', ' ' ignored, so "magx" gives "MagX"). More than one: the name is ambiguous.
+std::vector<std::size_t> columns_named(const std::vector<std::string>& names,
+                                       std::string_view spec);
+
 // The axis and unit of a header name that gives both: an axis letter with a unit
 // (axis_unit_column), or a magnetometer column with a unit after its last separator or in
 // brackets, "mx_uT", "mag_x_mG", "MagX (uT)".

@@ -18,12 +18,28 @@ bool is_ascii_letter(char c) {
   return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z');
 }
 
-}  // namespace
-
+// "key,value" ("key;value" in a ';' file): exactly one separator, with text on both sides, the
+// key no number (a torn data line "2.5,-3" is no pair, and is read as data lines are).
 bool is_key_value_pair(std::string_view line, char separator) {
   const auto at = line.find(separator);
   return at != std::string_view::npos && at > 0 && at + 1 < line.size() &&
-         line.find(separator, at + 1) == std::string_view::npos;
+         line.find(separator, at + 1) == std::string_view::npos &&
+         !is_number_token(trim(line.substr(0, at)));
+}
+
+}  // namespace
+
+bool is_metadata_line(std::string_view trimmed, std::string_view written,
+                      const std::vector<std::string_view>& fields, char separator) {
+  // Control bytes are no words: a binary capture's line stays a bad data line.
+  if (holds_control_bytes(written)) return false;
+  const auto numbers = std::count_if(fields.begin(), fields.end(), is_number_token);
+  if (numbers == 0) return is_banner_line(trimmed);  // a "-----" rule; else a line of names
+  const auto words = std::count_if(fields.begin(), fields.end(), [](std::string_view field) {
+    return !field.empty() && !is_number_token(field);
+  });
+  return words > numbers || (numbers < 3 && is_key_value_pair(written, separator)) ||
+         is_banner_line(trimmed);
 }
 
 std::string_view without_timestamp(std::string_view line) {

@@ -5,11 +5,20 @@
 
 #include <optional>
 #include <string_view>
+#include <vector>
 
 namespace magcal::input::detail {
 
-// "key,value" ("key;value" in a ';' file): exactly one separator, with text on both sides.
-bool is_key_value_pair(std::string_view line, char separator);
+// Metadata: a line before the first data line that is neither a sample nor a line of names
+// (no numbers: the header, or a title before it), read past. The one rule for such lines: a
+// sketch's banner (is_banner_line: "Max Value: 800.00 uT", "-----"), a logger's "key,value"
+// pair with fewer than three numbers, its key no number ("Fs,50.00", "Initialization time,60";
+// "Fs;50,00" in a ';' file), or a line of more words than numbers, a title or a note ("Magnetometer
+// log, 100 Hz, 3 axes, 16 bit", "Calibration run 7", "HMC5883L rev 2"). `trimmed`: the line as the
+// fields were split from; `written`: as in the file, for the pair's separator; empty fields are no
+// words.
+bool is_metadata_line(std::string_view trimmed, std::string_view written,
+                      const std::vector<std::string_view>& fields, char separator);
 
 // Drops an Arduino IDE serial-monitor timestamp, "12:01:02.345 -> " (its "Show timestamp").
 std::string_view without_timestamp(std::string_view line);

@@ -70,16 +70,28 @@ void SampleFileReader::take_header(std::size_t line_number, std::string_view tex
       file_.columns[i] = std::stoul(spec) - 1;
       continue;
     }
-    const auto found = std::find(names.begin(), names.end(), spec);
-    if (found == names.end()) {
-      // Said on the first data line (or at the end): a line of names before it would show
-      // this one to be a title, read past.
-      header_columns_problem_ = "no column named " + in_quotes(spec) + "; the header (line " +
-                                std::to_string(line_number) + ") has: " + list_names(names);
+    // A problem is said on the first data line (or at the end): a line of names before it
+    // would show this one to be a title, read past.
+    const std::string where = "the header (line " + std::to_string(line_number) + ")";
+    const std::vector<std::size_t> found = columns_named(names, spec);
+    if (found.empty()) {
+      header_columns_problem_ =
+          "no column named " + in_quotes(spec) + "; " + where + " has: " + list_names(names);
       return;
     }
-    file_.columns[i] = static_cast<std::size_t>(found - names.begin());
+    if (found.size() > 1) {
+      std::vector<std::string> alike;
+      for (const std::size_t column : found) alike.push_back(names[column]);
+      header_columns_problem_ = in_quotes(spec) + " names " + std::to_string(found.size()) +
+                                " columns of " + where + ", names compared without case and " +
+                                "'_', '.', '-', ' ': " + list_names(alike) +
+                                "; give the one meant as written";
+      return;
+    }
+    file_.columns[i] = found.front();
   }
+  header_columns_problem_ = repeated_column_problem();
+  if (!header_columns_problem_.empty()) return;
   columns_known_ = true;
   header_chose_columns_ = true;
   warn_if_other_sensor();

@@ -8,6 +8,7 @@
 #include "column_names.hpp"
 #include "line_forms.hpp"
 #include "magcal/motioncal_format.hpp"
+#include "magcal/protocol/decoder.hpp"
 #include "numbers.hpp"
 #include "sample_reader.hpp"
 #include "text_fields.hpp"
@@ -134,7 +135,9 @@ bool SampleFileReader::read_past_non_data(std::string_view trimmed, std::string_
                                           std::size_t line_number, bool motioncal_raw) {
   // Before the first sample only: after it, such a line is a bad data line as any other.
   const bool before_data = field_count_ == 0 && first_labelled_line_ == 0 && !json_keys_;
-  if (!motioncal_raw && before_data && is_banner_line(trimmed)) {
+  if (!motioncal_raw && before_data &&
+      is_metadata_line(trimmed, without_timestamp(trim(written)), fields_,
+                       semicolon_separated_ ? ';' : ',')) {
     ++file_.ignored_lines;
     return true;
   }
@@ -181,14 +184,7 @@ bool SampleFileReader::read_past_first_line(std::string_view written, std::size_
     take_header(line_number, without_timestamp(trim(written)));
     return true;
   }
-  // A logger's metadata line before the header is one "key,value" pair ("Fs,50.00",
-  // "Initialization time,60"; "Fs;50,00" in a ';' file); any other line with too few
-  // numbers is a bad sample, and says so (or is skipped with skip_bad).
-  if (numbers < 3 &&
-      is_key_value_pair(without_timestamp(trim(written)), semicolon_separated_ ? ';' : ',')) {
-    ++file_.ignored_lines;
-    return true;
-  }
+  // Metadata is read past before this (is_metadata_line): a line with numbers here is data.
   state_ = ReaderState::expecting_data;
   if (needs_header_) {
     throw SampleFileError(line_number,
@@ -347,10 +343,36 @@ std::string_view SampleFileReader::with_semicolons_read(std::string_view line) {
 
 void SampleFileReader::resolve_indices() {
   for (std::size_t i = 0; i < 3; ++i) file_.columns[i] = std::stoul(options_.columns[i]) - 1;
+  if (const std::string problem = repeated_column_problem(); !problem.empty())
+    throw SampleFileError(0, problem);
   columns_known_ = true;
 }
 
+std::string SampleFileReader::repeated_column_problem() const {
+  for (std::size_t i = 0; i < 3; ++i) {
+    for (std::size_t j = i + 1; j < 3; ++j) {
+      if (file_.columns[i] != file_.columns[j]) continue;
+      const std::size_t column = file_.columns[i];
+      const std::string name = file_.header && column < file_.header->size()
+                                   ? " (" + in_quotes((*file_.header)[column]) +
+                                         " in the header, line " + std::to_string(header_line_) +
+                                         ")"
+                                   : std::string();
+      return "--columns " + in_quotes(options_.columns[i]) + " and " +
+             in_quotes(options_.columns[j]) + " are both column " + std::to_string(column + 1) +
+             name + ": x, y and z need three different columns";
+    }
+  }
+  return {};
+}
+
 bool SampleFileReader::choose_default_columns(std::size_t line_number) {
+  // Nothing names the columns (no header, no --columns): a line holds x, y, z, as magcal
+  // decode reads it. Of more numbers the first three are as likely a time and two axes, or an
+  // accelerometer, as the field, and such a fit can look good: a property of the file, so an
+  // error even with skip_bad.
+  if (!file_.header && std::count_if(fields_.begin(), fields_.end(), is_number_token) > 3)
+    throw SampleFileError(line_number, unnamed_columns_problem(line_number));
   // A column the header names as time ("Time (s)", timestamp) holds numbers, but no axis.
   const auto is_time_column = [this](std::size_t i) {
     return file_.header && i < file_.header->size() && is_time_name((*file_.header)[i]);
@@ -388,6 +410,29 @@ bool SampleFileReader::choose_default_columns(std::size_t line_number) {
   columns_known_ = true;
   warn_if_other_sensor();
   return true;
+}
+
+std::string SampleFileReader::unnamed_columns_problem(std::size_t line_number) const {
+  constexpr std::size_t kListedFields = 12;  // enough for a 9-axis logger's line and a time
+  std::vector<std::size_t> numbers;          // 0-based columns holding numbers
+  for (std::size_t i = 0; i < fields_.size(); ++i)
+    if (is_number_token(fields_[i])) numbers.push_back(i);
+  std::string listed;
+  for (std::size_t i = 0; i < fields_.size() && i < kListedFields; ++i)
+    listed +=
+        (i == 0 ? "" : ", ") + std::to_string(i + 1) + " " + in_quotes(as_written(fields_[i]));
+  if (fields_.size() > kListedFields) listed += ", ...";
+  // The example: the last three numbers, where loggers put the magnetometer after a time, an
+  // accelerometer and a gyroscope.
+  std::string example;
+  for (std::size_t i = numbers.size() - 3; i < numbers.size(); ++i)
+    example += (example.empty() ? "" : ",") + std::to_string(numbers[i] + 1);
+  return protocol::describe(protocol::BadLine{line_number, protocol::BadLineReason::number_count,
+                                              numbers.size(), 0}) +
+         ", and no header names its columns (" + listed +
+         "): say which three are the magnetometer's x, y, z with --columns, by 1-based number, "
+         "e.g. --columns " +
+         example + ", or put a header line naming them (mx,my,mz) first";
 }
 
 bool SampleFileReader::parse_sample(Eigen::Vector3d& sample, std::string& problem) const {

@@ -128,10 +128,17 @@ class SampleFileReader {
   // What is wrong with `line`, written with decimal commas and split into fields_.
   std::string decimal_commas_problem(std::string_view line) const;
   void resolve_indices();
+  // --columns entries that give one column twice ("mx" and "1" for a header's first column),
+  // or nothing (empty). x, y and z are three columns.
+  std::string repeated_column_problem() const;
   // No --columns: the first three fields of the first data line that are numbers. Returns
   // false (with skip_bad; throws otherwise) when the line has fewer than three; the next line
-  // then decides.
+  // then decides. Without a header, a line of more than three numbers is an error even with
+  // skip_bad.
   bool choose_default_columns(std::size_t line_number);
+  // A line of more than three numbers with nothing naming its columns: what it holds, and the
+  // --columns that would read it.
+  std::string unnamed_columns_problem(std::size_t line_number) const;
   bool parse_sample(Eigen::Vector3d& sample, std::string& problem) const;
 
   // --- the header and the chip comment (reader_header.cpp) ---

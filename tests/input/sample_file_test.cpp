@@ -496,9 +496,11 @@ TEST(SampleFile, ALaterLineWithDecimalCommasIsNamedWhenItHasTheFilesFieldCount) 
         Case{"1,2,3,4,5,6\n1,5 2,5 3,5\n7,8,9,1,2,3\n", 2},
         Case{"1, 2, 3, 4, 5, 6\n4, 5, 6, 7, 8, 9\n1,5 2,5 3,5\n7, 8, 9, 1, 2, 3\n", 3},
         Case{"0.5 1 2 3 4\n-1,5\t2 3,25\n7 8 9 1 2\n", 2}}) {
+    // By --columns: nothing names the columns of these lines of more than three numbers.
     for (const std::vector<std::string>& columns :
-         {std::vector<std::string>{}, std::vector<std::string>{"4", "5", "3"}}) {
-      SCOPED_TRACE(std::string(c.text) + (columns.empty() ? "" : " columns 4,5,3"));
+         {std::vector<std::string>{"1", "2", "3"}, std::vector<std::string>{"4", "5", "3"}}) {
+      SCOPED_TRACE(std::string(c.text) + " columns " + columns[0] + "," + columns[1] + "," +
+                   columns[2]);
       try {
         read(c.text, columns);
         ADD_FAILURE() << "no error";
@@ -625,9 +627,9 @@ TEST(SampleFile, AnErrorInASemicolonFileQuotesTheLineAsWrittenAndWhatMadeItSo) {
        {"line 3: too few fields (2)", "as written '1,5;2,5'",
         "because line 2, its first data line, holds ';'"}},
       {"the line that decides is the bad one",
-       "Logger; v2; rate 50 Hz\n1;2;3\n",
+       "Logger; 2; 50\n1;2;3\n",
        1,
-       {"'Logger' is not a number", "as written 'Logger; v2; rate 50 Hz'",
+       {"'Logger' is not a number", "as written 'Logger; 2; 50'",
         "because line 1, its first data line, holds ';'"}},
       {"another field count, past the fast path",
        "1,5;2,5;3,5\n1;2;3\n1;2;3;4,25\n",
@@ -709,6 +711,21 @@ TEST(ColumnList, SplitsThreeEntries) {
   EXPECT_THROW(parse_column_list("1,2"), std::invalid_argument);
   EXPECT_THROW(parse_column_list("1,,3"), std::invalid_argument);
   EXPECT_THROW(parse_column_list("1,2,3,4"), std::invalid_argument);
+  // One column twice as written: the message names it.
+  for (const char* text : {"1,1,2", "01,2,1", "mx,my,mx"}) {
+    SCOPED_TRACE(text);
+    try {
+      parse_column_list(text);
+      ADD_FAILURE() << "parsed";
+    } catch (const std::invalid_argument& error) {
+      EXPECT_NE(std::string(error.what()).find("twice"), std::string::npos) << error.what();
+      EXPECT_NE(std::string(error.what()).find(text[0] == 'm' ? "'mx'" : "column '1'"),
+                std::string::npos)
+          << error.what();
+    }
+  }
+  // Alike only without case: two columns when the header has both, the reader decides.
+  EXPECT_EQ(parse_column_list("mx,MX,my").size(), 3U);
 }
 
 }  // namespace
@@ -733,6 +750,136 @@ TEST(SampleFile, SkipsLoggerMetadataBeforeTheHeaderAndCountsIt) {
   EXPECT_EQ(by_name.samples[0], Eigen::Vector3d(3, 2, 1));
 }
 
+// One rule for the lines before the data: a line of more words than numbers (a title, a note,
+// with three numbers or more as well as with one) is metadata, read past and counted, whether
+// the header follows it or the data; the header is the line of names the data follows. A bad
+// data line of as many numbers as words stays an error.
+TEST(SampleFile, LinesOfMoreWordsThanNumbersBeforeTheDataAreMetadata) {
+  const std::string body = "mx,my,mz\n1,2,3\n4,5,6\n";
+  for (const std::string title :
+       {"Magnetometer log, 100 Hz, 3 axes, 16 bit\n", "Logged 2024-05-01 by rig 3 unit 12 run 4\n",
+        "Calibration run 7\n", "HMC5883L rev 2\n", "Logger v2.1 started\n",
+        "My log 2024-01-01\nrate: 50 Hz\nsensor,HMC5883L\nFs,50\n"}) {
+    SCOPED_TRACE(title);
+    for (const bool skip_bad : {false, true}) {
+      const SampleFile file = read(title + body, {}, skip_bad);
+      EXPECT_EQ(file.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}, {4, 5, 6}}));
+      EXPECT_EQ(file.header, (std::vector<std::string>{"mx", "my", "mz"}));
+      EXPECT_EQ(file.skipped_lines, 0U);
+      EXPECT_EQ(read(title + body, {"mz", "my", "mx"}).samples.front(), Eigen::Vector3d(3, 2, 1));
+    }
+  }
+  EXPECT_EQ(read("Calibration run 7\n" + body).ignored_lines, 1U);
+  // Between the header and the data, and before data without a header, the same.
+  EXPECT_EQ(read("mx,my,mz\nrun 7 at 50 Hz\n1,2,3\n").samples.size(), 1U);
+  EXPECT_EQ(read("Calibration run 7\n1 2 3\n").samples.size(), 1U);
+  EXPECT_EQ(read("Logger v2; rate 50 Hz; 3 axes\n1,5;2,5;3,5\n").samples,
+            (std::vector<Eigen::Vector3d>{{1.5, 2.5, 3.5}}));
+  // After the first sample such a line is a bad line, as before.
+  EXPECT_THROW(read(body + "Calibration run 7\n"), SampleFileError);
+  // As many numbers as words, or a pair whose key is a number: a data line, bad here.
+  for (const std::string bad : {"rig 3 unit 12 run 4\n", "2.5,-3\n"}) {
+    SCOPED_TRACE(bad);
+    EXPECT_THROW(read(bad + "1 2 3\n"), SampleFileError);
+  }
+}
+
+// Nothing names the columns of a line of more than three numbers (no header, no --columns):
+// its first three are as likely a time or an accelerometer as the field, so the file is
+// refused, even with skip_bad, saying what the line holds and the --columns that reads it.
+TEST(SampleFile, MoreThanThreeNumbersWithNothingNamingThemAreRefused) {
+  struct Refused {
+    const char* legend;
+    const char* text;
+    std::size_t line;
+    std::vector<std::string> parts;
+  };
+  const std::vector<Refused> cases = {
+      {"an accelerometer before the field",
+       "-0.0969686,0.148642,-1.02146,-0.13622,0.2737,-0.17024\n",
+       1,
+       {"line 1: 6 numbers, where a line holds 3 (x, y, z)", "4 '-0.13622'", "--columns 4,5,6"}},
+      {"a millis column",
+       "0,28.63,-26.86,45.13\n20,29.1,-7.8,-34.0\n",
+       1,
+       {"line 1: 4 numbers", "1 '0', 2 '28.63'", "--columns 2,3,4"}},
+      {"after a title",
+       "Calibration run 7\n1714560000.000 28.8 -49.6 -26.8\n",
+       2,
+       {"line 2: 4 numbers", "--columns 2,3,4"}},
+      {"a ';' file, its numbers as written",
+       "0;28,63;-26,86;45,13\n",
+       1,
+       {"2 '28,63'", "--columns 2,3,4"}},
+  };
+  for (const Refused& c : cases) {
+    SCOPED_TRACE(c.legend);
+    for (const bool skip_bad : {false, true}) {
+      try {
+        read(c.text, {}, skip_bad);
+        ADD_FAILURE() << "read";
+      } catch (const SampleFileError& error) {
+        EXPECT_EQ(error.line(), c.line);
+        for (const std::string& part : c.parts)
+          EXPECT_NE(std::string(error.what()).find(part), std::string::npos)
+              << part << " not in: " << error.what();
+      }
+    }
+  }
+  // Named, they are read: by --columns, or by a header.
+  EXPECT_EQ(read("0,28.63,-26.86,45.13\n", {"2", "3", "4"}).samples.front(),
+            Eigen::Vector3d(28.63, -26.86, 45.13));
+  EXPECT_EQ(read("t,mx,my,mz\n0,28.63,-26.86,45.13\n").samples.front(),
+            Eigen::Vector3d(28.63, -26.86, 45.13));
+  // Three numbers among other fields need no names.
+  EXPECT_EQ(read("2024-05-01T12:00:00Z,1,2,3\n").samples.front(), Eigen::Vector3d(1, 2, 3));
+}
+
+// --columns names a header's column as the header's own names are compared: without case and
+// '_', '.', '-', ' '; the name as written first, and a name alike to two columns is ambiguous.
+TEST(SampleFile, ColumnNamesMatchTheHeaderAsItsNamesAreCompared) {
+  const std::string text = "Time,AccX,AccY,AccZ,MagX,MagY,MagZ\n0,1,2,3,4,5,6\n";
+  for (const std::vector<std::string>& columns :
+       {std::vector<std::string>{"magx", "magy", "magz"},
+        std::vector<std::string>{"MAG_X", "mag y", "mag.z"},
+        std::vector<std::string>{"MagX", "MagY", "MagZ"}}) {
+    SCOPED_TRACE(columns[0]);
+    EXPECT_EQ(read(text, columns).samples.front(), Eigen::Vector3d(4, 5, 6));
+  }
+  EXPECT_EQ(read("mag_x,MagX,my,mz\n1,2,3,4\n", {"MagX", "my", "mz"}).samples.front(),
+            Eigen::Vector3d(2, 3, 4));
+  try {
+    read("mag_x,MagX,my,mz\n1,2,3,4\n", {"magx", "my", "mz"});
+    ADD_FAILURE() << "read";
+  } catch (const SampleFileError& error) {
+    EXPECT_NE(std::string(error.what()).find("'magx' names 2 columns"), std::string::npos)
+        << error.what();
+    EXPECT_NE(std::string(error.what()).find("'mag_x', 'MagX'"), std::string::npos) << error.what();
+  }
+}
+
+// x, y and z are three columns: one given twice, by number, by name, or by both, is refused.
+TEST(SampleFile, AColumnGivenTwiceIsRefusedNamingIt) {
+  const std::string text = "mx,my,mz\n1,2,3\n";
+  const struct {
+    std::vector<std::string> columns;
+    const char* part;
+  } cases[] = {
+      {{"1", "1", "2"}, "--columns '1' and '1' are both column 1"},
+      {{"mx", "my", "1"}, "--columns 'mx' and '1' are both column 1 ('mx' in the header, line 1)"},
+      {{"mx", "my", "MX"}, "--columns 'mx' and 'MX' are both column 1"},
+  };
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.part);
+    try {
+      read(text, c.columns, true);
+      ADD_FAILURE() << "read";
+    } catch (const SampleFileError& error) {
+      EXPECT_NE(std::string(error.what()).find(c.part), std::string::npos) << error.what();
+    }
+  }
+}
+
 TEST(SampleFile, PicksTheMagnetometerColumnsByTheirNames) {
   const std::vector<ReadCase> cases = {
       {"ax..mz", "ax,ay,az,gx,gy,gz,mx,my,mz\n1,2,3,4,5,6,7,8,9\n", {}, {{7, 8, 9}}},
@@ -753,7 +900,7 @@ TEST(SampleFile, PicksTheMagnetometerColumnsByTheirNames) {
       {"Bx, By, Bz past a timestamp", "timestamp,Bx,By,Bz\n1700000000,4,5,6\n", {}, {{4, 5, 6}}},
       {"B_x (uT)", "t,B_x (uT),B_y (uT),B_z (uT)\n0,4,5,6\n", {}, {{4, 5, 6}}},
       {"no axis names: the first three numbers", "a,b,c,d\n0,1,2,3\n", {}, {{0, 1, 2}}},
-      {"no header: the first three numbers", "0,1,2,3\n", {}, {{0, 1, 2}}},
+      {"no header: the line's three numbers", "2024-05-01T12:00:00Z,1,2,3\n", {}, {{1, 2, 3}}},
       // Numbers, but of the time: never an axis by default.
       {"no axis names: past a time column t", "t,a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},
       {"no axis names: past \"Time (s)\"", "Time (s),a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},

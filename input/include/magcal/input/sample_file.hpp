@@ -222,7 +222,8 @@ inline constexpr std::size_t kMaxLineBytes = std::size_t{1} << 18;
 bool is_magnetometer_name(std::string_view name, int axis);
 
 // Splits "a,b,c" into the three column specs of SampleFileOptions::columns; throws
-// std::invalid_argument unless there are exactly three non-empty entries.
+// std::invalid_argument unless there are exactly three non-empty entries, no two of them one
+// column as written ("1,1,2", "01,1,2", "mx,my,mx").
 std::vector<std::string> parse_column_list(const std::string& text);
 
 }  // namespace magcal::input
