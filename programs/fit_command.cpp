@@ -47,15 +47,18 @@ constexpr const char* kFitAbout =
     "Input: one sample per line, numbers separated by commas and/or whitespace, or by ';' (then\n"
     "commas are decimal commas: \"1,5;2,5;3,5\"); every data line has as many fields as the\n"
     "first, and decimal commas between blanks (\"1,5 2,5 3,5\") are an error. Lines starting\n"
-    "with '#', blank lines, metadata lines before the header (fewer than three numbers), a\n"
-    "sketch's banner before the data ('Max Value: 800.00 uT', '-----') and the header (the\n"
-    "line without numbers the data follows; one before it is a title) are skipped; a header\n"
-    "naming magnetometer columns (mx,\n"
-    "mag_x, magX, ...) selects them; magcald's x_uT,y_uT,z_uT (or _gauss, _mG, _counts, from\n"
-    "GET /samples) also sets the unit, as MotionCal 'Raw:' lines set uT: a --units that\n"
-    "contradicts it is an error; its \"# chip: NAME\" line before the header is the exports'\n"
-    "driver (without one, or with \"# chip: NAME (default)\", magcald's default chip for a\n"
-    "device that does not identify it and no --chip, or \"(unrecorded)\", a session saved\n"
+    "with '#', blank lines, metadata lines before the data (more words than numbers,\n"
+    "'Calibration run 7', 'Log, 100 Hz, 3 axes'; a 'key,value' pair, 'Fs,50.00'; a sketch's\n"
+    "banner, 'Max Value: 800.00 uT', '-----') and the header (the line of names the data\n"
+    "follows; one before it is a title) are skipped; a header naming magnetometer columns (mx,\n"
+    "mag_x, magX, ...) selects them, else x, y, z, else the first three numbers past a time\n"
+    "column; without a header or --columns a line holds three numbers (as magcal decode reads\n"
+    "it): more are an error naming them, as they may be a time or an accelerometer;\n"
+    "magcald's x_uT,y_uT,z_uT (or _gauss, _mG, _counts, from GET /samples) also sets the\n"
+    "unit, as MotionCal 'Raw:' lines set uT: a --units that contradicts it is an error; its\n"
+    "\"# chip: NAME\" line before the header is the exports' driver (without one, or with\n"
+    "\"# chip: NAME (default)\", magcald's default chip for a device that does\n"
+    "not identify it and no --chip, or \"(unrecorded)\", a session saved\n"
     "before magcald told configured from default, a px4 export's frame is a guess, warned on\n"
     "stderr unless --driver is given; \"(configured)\" is magcald's --chip, the operator's\n"
     "word); lines naming two chips are an error.\n"
@@ -139,9 +142,10 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
            if (!report::valid_target_field(*o.fit.field))
              throw std::invalid_argument("is not " + report::target_field_rule());
          }},
-        {{"columns", "a,b,c", "the first three numeric columns",
-          "the three columns holding x,y,z: 1-based indices or header names, e.g. 4,5,6 or "
-          "mx,my,mz"},
+        {{"columns", "a,b,c", "the header's magnetometer columns, else the line's three numbers",
+          "the three columns holding x,y,z: 1-based indices or header names (matched as the "
+          "header's own: without case and '_', '.', '-', ' '), three different ones, e.g. "
+          "4,5,6 or mx,my,mz"},
          [](O& o, V v) {
            try {
              o.file.columns = input::parse_column_list(v);

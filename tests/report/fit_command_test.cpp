@@ -182,6 +182,96 @@ TEST_F(FitCommand, CkExplorerCapturePicksTheMagnetometerColumnsByTheirNames) {
   }
 }
 
+// Lines before the header that are no data, titles and notes with any count of numbers among
+// their words, are read past as --help says: the capture fits as without them, with --skip-bad
+// too, and --columns names still find the header.
+TEST_F(FitCommand, TitleAndNoteLinesBeforeTheHeaderAreReadPastWhateverTheirNumbers) {
+  const std::string capture = slurp(kCkExplorer);
+  const RunResult plain = run({"--units", "gauss", kCkExplorer});
+  ASSERT_EQ(plain.exit_status, 0) << plain.err;
+  for (const std::string title :
+       {"Magnetometer log, 100 Hz, 3 axes, 16 bit\n", "Logged 2024-05-01 by rig 3 unit 12 run 4\n",
+        "Calibration run 7\n", "HMC5883L rev 2\n"}) {
+    SCOPED_TRACE(title);
+    const fs::path path = write_file("titled.csv", title + capture);
+    for (const std::vector<std::string>& extra :
+         {std::vector<std::string>{}, std::vector<std::string>{"--skip-bad"},
+          std::vector<std::string>{"--columns", "mx,my,mz"}}) {
+      std::vector<std::string> args = extra;
+      for (const std::string& arg : {std::string("--units"), std::string("gauss"), path.string()})
+        args.push_back(arg);
+      const RunResult r = run(args);
+      ASSERT_EQ(r.exit_status, 0) << r.err;
+      EXPECT_EQ(r.out, plain.out);
+    }
+  }
+  const RunResult help = run({"--help"});
+  EXPECT_NE(help.out.find("metadata lines before the data (more words than numbers"),
+            std::string::npos)
+      << help.out;
+}
+
+// A headerless copy of the acc_mag capture (six numbers a line, the accelerometer first) and a
+// capture with a millis column: nothing names their columns, so no fit of the first three (the
+// accelerometer fitted "good", field_radius 1.0006), but exit 2 naming the line's numbers and
+// a --columns that reads it, which then fits the magnetometer as the header's names do.
+TEST_F(FitCommand, AHeaderlessLineOfMoreThanThreeNumbersNeedsColumns) {
+  std::string capture = slurp(kCkExplorer);
+  const fs::path headerless = write_file("nohdr.csv", capture.substr(capture.find('\n') + 1));
+  for (const std::vector<std::string>& extra :
+       {std::vector<std::string>{}, std::vector<std::string>{"--skip-bad"},
+        std::vector<std::string>{"--low-memory"}}) {
+    std::vector<std::string> args = extra;
+    args.push_back(headerless.string());
+    const RunResult r = run(args);
+    EXPECT_EQ(r.exit_status, 2);
+    EXPECT_TRUE(r.out.empty()) << r.out;
+    EXPECT_NE(r.err.find("line 1: 6 numbers, where a line holds 3 (x, y, z), and no header names "
+                         "its columns (1 '-0.0969686', 2 '0.148642'"),
+              std::string::npos)
+        << r.err;
+    EXPECT_NE(r.err.find("--columns 4,5,6"), std::string::npos) << r.err;
+  }
+  const RunResult by_number = run({"--columns", "4,5,6", "--units", "gauss", headerless.string()});
+  ASSERT_EQ(by_number.exit_status, 0) << by_number.err;
+  EXPECT_EQ(json::parse(by_number.out).at("calibration"),
+            json::parse(run({"--units", "gauss", kCkExplorer}).out).at("calibration"));
+  std::string millis;
+  for (int i = 0; i < 60; ++i) {
+    const double t = 0.5 * i, z = std::sin(0.21 * i);
+    const double r = std::sqrt(1 - z * z);
+    millis += std::to_string(20 * i) + "," + std::to_string(40 * r * std::cos(t)) + "," +
+              std::to_string(40 * r * std::sin(t)) + "," + std::to_string(40 * z) + "\n";
+  }
+  const RunResult timed = run({write_file("millis.csv", millis).string()});
+  EXPECT_EQ(timed.exit_status, 2);
+  EXPECT_NE(timed.err.find("line 1: 4 numbers"), std::string::npos) << timed.err;
+  EXPECT_NE(timed.err.find("--columns 2,3,4"), std::string::npos) << timed.err;
+}
+
+// --columns names match the header as its own names are matched (MagX by magx), and one
+// column given twice is refused naming it: by the command line as written, by the header when
+// a name and a number are one column.
+TEST_F(FitCommand, ColumnsMatchHeaderNamesWithoutCaseAndMayNotRepeat) {
+  std::string capture = slurp(kCkExplorer);
+  const fs::path named =
+      write_file("MagX.csv", "AccX,AccY,AccZ,MagX,MagY,MagZ" + capture.substr(capture.find('\n')));
+  const RunResult as_written = run({"--columns", "MagX,MagY,MagZ", named.string()});
+  ASSERT_EQ(as_written.exit_status, 0) << as_written.err;
+  for (const char* columns : {"magx,magy,magz", "MAG_X,mag_y,Mag Z"}) {
+    SCOPED_TRACE(columns);
+    const RunResult r = run({"--columns", columns, named.string()});
+    ASSERT_EQ(r.exit_status, 0) << r.err;
+    EXPECT_EQ(r.out, as_written.out);
+  }
+  const RunResult both = run({"--columns", "MagX,MagY,4", named.string()});
+  EXPECT_EQ(both.exit_status, 2);
+  EXPECT_NE(both.err.find("--columns 'MagX' and '4' are both column 4 ('MagX' in the header, "
+                          "line 1): x, y and z need three different columns"),
+            std::string::npos)
+      << both.err;
+}
+
 // Chosen by --columns, by number or name: the warning says what they are named like, and does
 // not advise choosing them with --columns.
 TEST_F(FitCommand, WarnsWhenFittingColumnsNamedLikeTheAccelerometers) {
@@ -1297,6 +1387,8 @@ TEST_F(FitCommand, UsageErrorsNameTheProblem) {
       {{"--format", "xml", kBazhin}, "--format 'xml'"},
       {{"--units", "tesla", kBazhin}, "--units 'tesla'"},
       {{"--columns", "1,2", kBazhin}, "needs exactly three columns"},
+      {{"--columns", "1,1,2", kBazhin}, "--columns '1,1,2' gives column '1' twice"},
+      {{"--columns", "mx,my,mx", kCkExplorer}, "--columns 'mx,my,mx' gives 'mx' twice"},
       {{"--skip-bad=yes", kBazhin}, "--skip-bad takes no value"},
       {{}, "no input file"},
       {{kBazhin, kBazhin}, "more than one input file"},
