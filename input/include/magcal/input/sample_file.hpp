@@ -23,8 +23,9 @@
 namespace magcal::input {
 
 struct SampleFileOptions {
-  // Empty: the first three numeric columns. Otherwise three 1-based indices or header names,
-  // e.g. {"4","5","6"} or {"mx","my","mz"}.
+  // Empty: the header's columns, else the line's three numbers (read_sample_file's rules).
+  // Otherwise three different 1-based indices or header names, e.g. {"4","5","6"} or
+  // {"mx","my","mz"}.
   std::vector<std::string> columns;
   bool skip_bad = false;  // skip and count malformed lines instead of failing
 };
@@ -33,8 +34,8 @@ struct SampleFile {
   std::vector<Eigen::Vector3d> samples;  // empty after a scan (scan_sample_path)
   std::size_t sample_count = 0;          // samples read: samples.size(), or a scan's count
   std::size_t skipped_lines = 0;
-  // Lines before the header with fewer than three numbers (a logger's "Fs,50.00"), a sketch's
-  // banner before the data ("Max Value: 800.00 uT"), tagged serial-monitor records other than
+  // Metadata before the data (a logger's "Fs,50.00", a title "Calibration run 7", a sketch's
+  // banner "Max Value: 800.00 uT"), tagged serial-monitor records other than
   // "Raw:" that are no labelled sample (MotionCal's "Uni:", "Cal1:", a sketch's "Sensor:
   // HMC5883"), and the header repeated (files joined): read past, counted.
   std::size_t ignored_lines = 0;
@@ -107,15 +108,17 @@ class SampleFileError : public std::runtime_error {
 //   even with skip_bad: read the usual way it would give six fields and the wrong columns. A
 //   later one whose field count is thereby wrong is a malformed line saying so, with its number.
 // - Every data line has as many fields as the first one: a line with more or fewer is malformed.
-// - Before the header or the first data line, a line with fewer than three numbers is metadata
-//   when it is one "key,value" pair (a logger's "Fs,50.00", "Initialization time,60";
-//   "Fs;50,00" in a ';' file): counted in ignored_lines. So is a sketch's banner before its
-//   first sample: a label of words closed by ':' and one or two numbers ("Max Value: 800.00 uT",
-//   "Driver Ver: 1", as Adafruit's sensor sketches print in setup), or a rule ("-----").
-//   After the first sample such lines are malformed.
-// - The header is the line none of whose fields is a number that the data follows; its names
-//   are kept. An earlier such line ("Logger v2; no numbers here") is a title: read past,
-//   counted in ignored_lines, deciding no column and no ';'.
+// - Before the first data line, a line that is neither data nor names is metadata, read past
+//   and counted in ignored_lines (is_metadata_line, the one rule): a line of more words than
+//   numbers, a title or a note ("Magnetometer log, 100 Hz, 3 axes, 16 bit", "Calibration run
+//   7"), a "key,value" pair of fewer than three numbers, its key none (a logger's "Fs,50.00",
+//   "Initialization time,60"; "Fs;50,00" in a ';' file), or a sketch's banner: a label of words
+//   closed by ':' and one or two numbers ("Max Value: 800.00 uT", "Driver Ver: 1", as Adafruit's
+//   sensor sketches print in setup), or a rule ("-----"). After the first sample such lines are
+//   malformed.
+// - The header is found by its names: the line none of whose fields is a number that the data
+//   follows; its names are kept. An earlier such line ("Logger v2; no numbers here") is a
+//   title: read past, counted in ignored_lines, deciding no column and no ';'.
 //   Selecting columns by name requires it. A header with ',' (or ';' in a ';' file, or tab)
 //   between its names is split on that only, so names may hold blanks ("Mag X", "time stamp").
 //   When its names pick the fitted columns it must have as many names as the first data line
@@ -132,6 +135,12 @@ class SampleFileError : public std::runtime_error {
 //   is_magnetometer_name), else axis letters with a unit (x_uT), else bare axis letters x, y, z,
 //   else the first three fields that are numbers on the first data line, passing over a column
 //   the header names as time (t, time, timestamp, "Time (s)", millis, TimeUS, time_ms, ...).
+//   Without a header (nor --columns) a line holds three numbers, as magcal decode reads it: a
+//   first data line of more is an error even with skip_bad (its first three may be a time or
+//   an accelerometer), listing its fields and a --columns that reads it.
+// - --columns names match the header's as they are compared there (is_magnetometer_name: case
+//   and '_', '.', '-', ' ' ignored), a name as written first; one alike to two names is an
+//   error. The three columns are different ones: one given twice is an error.
 //   A warning when a fitted column is named like another sensor's (ax, gyro_x, ...), which
 //   advises --columns unless --columns chose them.
 // - A unit in parentheses or brackets ("MagX (uT)", "x [mG]") reads as a "_U" suffix.
