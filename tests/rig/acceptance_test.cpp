@@ -174,6 +174,7 @@ TEST(Acceptance, VerdictsAreAllowedByNameAndApplyToFitsOnly) {
 // residual_rms_max measures samples against a stored calibration's sphere, which only a
 // verification has: set for a fit it is refused, and a config's limit is dropped from a fit's.
 TEST(Acceptance, TheResidualLimitAppliesToVerificationsOnly) {
+  using magcal::report::AcceptanceDocument;
   AcceptanceLimits limits = magcal::report::parse_acceptance_list("residual_rms_max=0.05");
   EXPECT_EQ(message([&] { magcal::report::check_limits_apply(limits, AcceptanceDocument::fit); }),
             "acceptance residual_rms_max applies to verifications only: a fit's result has no "
