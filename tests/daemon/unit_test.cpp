@@ -884,12 +884,13 @@ TEST(SessionStore, ReloadRecoversCollectingSessionAndSetsAsideDamage) {
   ASSERT_TRUE(reloaded.latest_result());
   EXPECT_EQ(reloaded.latest_result_summary()["result_seq"], 1);
 
-  // A garbage session.json does not block start-up: the session is rebuilt from its samples.
+  // A garbage session.json does not block start-up: the session is rebuilt from its samples,
+  // and how it stopped is not known, so not claimed.
   write_text(session_dir / "session.json", "\x01\x02 not json");
   SessionStore again(dir.path());
   again.load();
   EXPECT_EQ(again.current_session_json()["samples"], 300);
-  EXPECT_EQ(again.current_session_json()["stop_reason"], "daemon_restart");
+  EXPECT_TRUE(again.current_session_json()["stop_reason"].is_null());
   EXPECT_EQ(again.storage_json()["set_aside"].size(), 1u);
   // Next session numbers continue after the old ones.
   const auto next = again.start({});

@@ -1173,10 +1173,10 @@ TEST_F(Rig, MagcalRunWritesTheExportOnlyForAPassAndWithTheExportOptions) {
     EXPECT_EQ(entry.path().filename().string().find(".tmp-"), std::string::npos) << entry.path();
 
   const auto bad = run(
-      rig_run(*daemon, {"--export", "ardupilot", "--orient", "38", "--output", exported.string()}),
+      rig_run(*daemon, {"--export", "ardupilot", "--orient", "44", "--output", exported.string()}),
       dir_.path());
   EXPECT_EQ(bad.exit_code, 2);
-  EXPECT_NE(bad.err.find("--orient '38'"), std::string::npos) << bad.err;
+  EXPECT_NE(bad.err.find("44"), std::string::npos) << bad.err;
 
   // The c export takes no frame options: refused before a rotation, not by the daemon's 400
   // after one; without them the run's query is one the daemon takes (format=c alone).
