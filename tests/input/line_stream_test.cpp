@@ -218,8 +218,7 @@ TEST(LineStream, GzipDataIsReadByItsMagicBytesFromEverySource) {
   write_gzip(upper, text);
   const fs::path unnamed = dir.path() / "samples.txt";
   write_gzip(unnamed, text);
-  std::ifstream packed_bytes(upper, std::ios::binary);
-  const std::string packed((std::istreambuf_iterator<char>(packed_bytes)), {});
+  const std::string packed = read_text(upper);
   ASSERT_TRUE(packed.starts_with("\x1F\x8B"));
   std::istringstream stream(packed);
   for (const auto& [legend, file] :
