@@ -218,7 +218,7 @@ TEST(LineStream, GzipDataIsReadByItsMagicBytesFromEverySource) {
   write_gzip(upper, text);
   const fs::path unnamed = dir.path() / "samples.txt";
   write_gzip(unnamed, text);
-  const std::string packed = read_text(upper);
+  const std::string packed = magcal::testing::read_text(upper);
   ASSERT_TRUE(packed.starts_with("\x1F\x8B"));
   std::istringstream stream(packed);
   for (const auto& [legend, file] :

@@ -964,8 +964,10 @@ TEST_F(FitCommand, VerifyWithoutAcceptPassesARightCalibrationOnASmallTurn) {
   const fs::path result = write_file("result.json", fit.out);
   const json c = json::parse(fit.out).at("calibration");
   Eigen::Matrix3d K;
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) K(i, j) = c.at("K").at(i).at(j).get<double>();
+  for (std::size_t i = 0; i < 3; ++i)
+    for (std::size_t j = 0; j < 3; ++j)
+      K(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) =
+          c.at("K").at(i).at(j).get<double>();
   const Eigen::Vector3d b(c.at("b").at(0).get<double>(), c.at("b").at(1).get<double>(),
                           c.at("b").at(2).get<double>());
   std::istringstream in(slurp(kCkExplorer));
