@@ -34,4 +34,9 @@ gtest_discover_tests(fit_model_choice_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEO
 add_executable(fit_kernels_test kernels_test.cpp)
 target_include_directories(fit_kernels_test PRIVATE ${PROJECT_SOURCE_DIR}/fit/src)
 target_link_libraries(fit_kernels_test PRIVATE magcal_fit GTest::gtest_main magcal_warnings)
+# Its one-sample-at-a-time references are magcal_fit's inline steps, compiled here: with
+# magcal_fit's floating-point flags, or GCC fuses their multiply-adds on arm64 (FMA in the base
+# ISA) and they round otherwise than the library's own.
+target_compile_options(fit_kernels_test PRIVATE -fno-math-errno -fno-trapping-math
+                                                -ffp-contract=off)
 gtest_discover_tests(fit_kernels_test DISCOVERY_TIMEOUT 60)
