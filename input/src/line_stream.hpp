@@ -67,7 +67,7 @@ class LineStream {
   std::size_t read_first_bytes(ReadSome& read_some, bool& ended) {
     std::size_t held = 0;
     while (held < kFirstBytes) {
-      const std::size_t got = read_some(buffer_.get() + held, kBufferBytes - held);
+      const std::size_t got = read_some(buffer_.get() + held, room_after(held));
       if (got == 0) {
         ended = true;
         break;
@@ -83,7 +83,7 @@ class LineStream {
     bool first_bytes = true;
     while (true) {
       std::size_t got = 0;
-      if (!first_bytes && !ended) got = read_some(buffer_.get() + held, kBufferBytes - held);
+      if (!first_bytes && !ended) got = read_some(buffer_.get() + held, room_after(held));
       const bool at_end = ended || (!first_bytes && got == 0);
       std::memset(buffer_.get() + held + got, 0, kLineSlackBytes);
       std::string_view data(buffer_.get(), held + got);
@@ -189,6 +189,13 @@ class LineStream {
     return mark == nullptr ? 0 : mark->bytes.size();
   }
 
+  // The bytes a read may put after `held`: kReadBytes, as far as the buffer goes. A file of
+  // short lines so touches kReadBytes of the buffer and a little more, not all kBufferBytes:
+  // the buffer fills further only under a line that long.
+  static std::size_t room_after(std::size_t held) {
+    return std::min(kBufferBytes - held, kReadBytes);
+  }
+
   // A full buffer without a newline: malformed, or skipped up to its newline with skip_bad.
   void too_long() {
     if (discarding_) return;
@@ -211,6 +218,8 @@ class LineStream {
 
   // A longest line and its newline: a line of kMaxLineBytes is read, a longer one refused.
   static constexpr std::size_t kBufferBytes = kMaxLineBytes + 1;
+  // What one read asks for beyond the bytes held.
+  static constexpr std::size_t kReadBytes = std::size_t{64} << 10;
 
   SampleFileReader& reader_;
   std::unique_ptr<char[]> buffer_;
