@@ -422,9 +422,10 @@ class OutlierRounds {
         selection_(start.kept) {
     probe_index_ = probe_indices(samples.size());
     const std::vector<std::size_t>& picked = probe_index_;
-    probe_.reserve(picked.size());
+    // Once, not grown by doubling: the copies and the pages of the outgrown arrays were a
+    // third of a round's page faults.
+    work_.reserve(picked.size());
     if (held_ != nullptr) {
-      for (const std::size_t i : picked) probe_.push_back((*held_)[i]);
       const std::size_t n = held_->size();
       mask_.assign((n + 63) / 64, 0);
       for (std::size_t i = 0; i < n; ++i) {
@@ -432,6 +433,7 @@ class OutlierRounds {
       }
       next_.assign(mask_.size(), 0);
     } else {
+      probe_.reserve(picked.size());
       std::size_t next = 0;
       for_each_sample(samples, [&](std::size_t i, const Eigen::Vector3d& m) {
         if (next < picked.size() && picked[next] == i) {
@@ -448,17 +450,19 @@ class OutlierRounds {
     residual_ = detail::ResidualOf(e.A, e.b);
     const std::size_t stride = whole || !probe_is_subsample() ? 1 : kCutStride;
     work_.clear();
-    for (std::size_t j = 0; j < probe_.size(); j += stride) work_.push_back(residual_(probe_[j]));
+    for (std::size_t j = 0; j < probe_index_.size(); j += stride) {
+      work_.push_back(residual_(probe_sample(j)));
+    }
   }
 
-  bool probe_is_subsample() const { return probe_.size() < samples_.size(); }
+  bool probe_is_subsample() const { return probe_index_.size() < samples_.size(); }
 
   // The moment sums of the probe's samples of the start's selection with residual <= limit
   // under the ellipsoid measured.
   MomentSums probe_moments(double limit) const {
     MomentSums sums;
-    for (std::size_t j = 0; j < probe_.size(); ++j) {
-      const Eigen::Vector3d& m = probe_[j];
+    for (std::size_t j = 0; j < probe_index_.size(); ++j) {
+      const Eigen::Vector3d& m = probe_sample(j);
       if (start_kept_.contains(probe_index_[j], m) && residual_(m) <= limit) {
         sums.add((m - scaling_.center) / scaling_.scale);
       }
@@ -537,6 +541,12 @@ class OutlierRounds {
     }
   }
 
+  // The probe's j-th sample: samples in memory are read where they lie (a copy of the probe
+  // was 96 pages for 16384 samples, 0.8 ms of page faults in this VM), others were kept.
+  const Eigen::Vector3d& probe_sample(std::size_t j) const {
+    return held_ != nullptr ? (*held_)[probe_index_[j]] : probe_[j];
+  }
+
   static std::uint64_t bit_of(std::size_t i) { return std::uint64_t{1} << (i % 64); }
   // 4096 samples (96 KiB) a block.
   static constexpr std::size_t kBlockWords = 64;
@@ -546,8 +556,8 @@ class OutlierRounds {
   Scaling scaling_;
   std::vector<MomentSums> sums_;
   std::size_t selected_count_;
-  detail::ResidualOf residual_;  // of the latest ellipsoid measured
-  std::vector<Eigen::Vector3d> probe_;
+  detail::ResidualOf residual_;         // of the latest ellipsoid measured
+  std::vector<Eigen::Vector3d> probe_;  // samples read again: the probe's samples
   std::vector<std::size_t> probe_index_;
   detail::Inliers start_kept_;  // the start's selection
   std::vector<double> work_;    // the probe's residuals
