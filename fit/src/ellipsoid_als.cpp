@@ -291,8 +291,9 @@ AlsOutcome solve_in_basis(const ScatterPolynomial& full, std::optional<double> n
       outcome.failure = AlsFailure::no_noise_root;
       return outcome;
     }
-    // Safeguarded Newton: lambda_min(s) is smooth near a simple root.
-    double x = 0.5 * (lo + hi);
+    // Safeguarded Newton: lambda_min(s) is smooth near a simple root. From the hint when it
+    // lies in the bracket: a replicate's root is its parent's within a few per cent.
+    double x = noise_hint && *noise_hint > lo && *noise_hint < hi ? *noise_hint : 0.5 * (lo + hi);
     for (int iteration = 0; iteration < 200; ++iteration) {
       const EigenAtNoise<N> e = search.at(x);
       if (!e.ok) {
