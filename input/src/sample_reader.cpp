@@ -415,7 +415,26 @@ bool SampleFileReader::choose_default_columns(std::size_t line_number) {
   }
   file_.columns = chosen;
   columns_known_ = true;
+  const std::size_t warnings_before = file_.warnings.size();
   warn_if_other_sensor();
+  // A header names the columns, but not a magnetometer's x, y, z (a,b,c,d; time,temp,...): its
+  // first three numbers may as well be something else, and a fit of them can look good. Fitted
+  // as before, since such a header is often one of a logger that names its columns its own way,
+  // but said once (the other-sensor warning already says more).
+  if (file_.header && file_.warnings.size() == warnings_before) {
+    std::string fitted;
+    for (std::size_t i = 0; i < 3; ++i)
+      fitted += (i == 0 ? "" : ", ") + (chosen[i] < file_.header->size()
+                                            ? in_quotes((*file_.header)[chosen[i]])
+                                            : "field " + std::to_string(chosen[i] + 1));
+    file_.warnings.push_back(
+        "the header (line " + std::to_string(header_line_) +
+        ") does not name a magnetometer's x, y and z (" + list_names(*file_.header) +
+        "): the fitted columns are " + fitted + ", the first three numbers" +
+        (time_column ? " past the time column " + in_quotes((*file_.header)[*time_column])
+                     : std::string()) +
+        "; choose the magnetometer's with --columns (by number or name)");
+  }
   return true;
 }
 

@@ -899,23 +899,82 @@ TEST(SampleFile, PicksTheMagnetometerColumnsByTheirNames) {
        {{4, 5, 6}}},
       {"Bx, By, Bz past a timestamp", "timestamp,Bx,By,Bz\n1700000000,4,5,6\n", {}, {{4, 5, 6}}},
       {"B_x (uT)", "t,B_x (uT),B_y (uT),B_z (uT)\n0,4,5,6\n", {}, {{4, 5, 6}}},
-      {"no axis names: the first three numbers", "a,b,c,d\n0,1,2,3\n", {}, {{0, 1, 2}}},
       {"no header: the line's three numbers", "2024-05-01T12:00:00Z,1,2,3\n", {}, {{1, 2, 3}}},
-      // Numbers, but of the time: never an axis by default.
-      {"no axis names: past a time column t", "t,a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},
-      {"no axis names: past \"Time (s)\"", "Time (s),a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},
-      {"no axis names: past timestamp", "timestamp;a;b;c\n0;1;2;3\n", {}, {{1, 2, 3}}},
-      {"no axis names: past millis", "millis a b c\n0 1 2 3\n", {}, {{1, 2, 3}}},
-      {"no axis names: past time_ms", "time_ms,a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},
-      {"no axis names: past TimeUS", "TimeUS,a,b,c\n0,1,2,3\n", {}, {{1, 2, 3}}},
-      {"no axis names: past a time column between", "a,t [s],b,c\n0,1,2,3\n", {}, {{0, 2, 3}}},
-      {"no axis names: temp is no time", "temp,a,b,c\n0,1,2,3\n", {}, {{0, 1, 2}}},
   };
   for (const ReadCase& c : cases) {
     const SampleFile file = read(c.text, c.columns);
     EXPECT_EQ(file.samples, c.expected) << c.legend;
     EXPECT_TRUE(file.warnings.empty()) << c.legend;
   }
+}
+
+// A header not naming a magnetometer's x, y and z still gives the first three numbers (past a time
+// column), but says which three were fitted and that --columns picks the magnetometer's.
+TEST(SampleFile, WarnsWhenTheHeaderDoesNotNameTheMagnetometersAxes) {
+  constexpr const char* kAdvice = "; choose the magnetometer's with --columns (by number or name)";
+  const struct {
+    const char* legend;
+    const char* text;
+    Eigen::Vector3d expected;
+    const char* warning;  // before kAdvice
+  } cases[] = {
+      {"the first three numbers",
+       "a,b,c,d\n0,1,2,3\n",
+       {0, 1, 2},
+       "the header (line 1) does not name a magnetometer's x, y and z ('a', 'b', 'c', 'd'): the "
+       "fitted columns "
+       "are 'a', 'b', 'c', the first three numbers"},
+      {"another sensor's units",
+       "time,temp,pressure,hum\n0,21.5,1013,40\n",
+       {21.5, 1013, 40},
+       "the header (line 1) does not name a magnetometer's x, y and z ('time', 'temp', 'pressure', "
+       "'hum'): the "
+       "fitted columns are 'temp', 'pressure', 'hum', the first three numbers past the time "
+       "column 'time'"},
+      {"after a title",
+       "Logger v2\nu,v,w\n1,2,3\n",
+       {1, 2, 3},
+       "the header (line 2) does not name a magnetometer's x, y and z ('u', 'v', 'w'): the fitted "
+       "columns are "
+       "'u', 'v', 'w', the first three numbers"},
+      // Numbers, but of the time: never an axis by default.
+      {"past a time column t", "t,a,b,c\n0,1,2,3\n", {1, 2, 3}, "the time column 't'"},
+      {"past \"Time (s)\"", "Time (s),a,b,c\n0,1,2,3\n", {1, 2, 3}, "column 'Time (s)'"},
+      {"past timestamp", "timestamp;a;b;c\n0;1;2;3\n", {1, 2, 3}, "column 'timestamp'"},
+      {"past millis", "millis a b c\n0 1 2 3\n", {1, 2, 3}, "column 'millis'"},
+      {"past time_ms", "time_ms,a,b,c\n0,1,2,3\n", {1, 2, 3}, "column 'time_ms'"},
+      {"past TimeUS", "TimeUS,a,b,c\n0,1,2,3\n", {1, 2, 3}, "column 'TimeUS'"},
+      {"past a time column between",
+       "a,t [s],b,c\n0,1,2,3\n",
+       {0, 2, 3},
+       "are 'a', 'b', 'c', the first three numbers past the time column 't [s]'"},
+      {"temp is no time",
+       "temp,a,b,c\n0,1,2,3\n",
+       {0, 1, 2},
+       "are 'temp', 'a', 'b', the first three numbers"},
+      {"only two axes named",
+       "mx,my,temp\n1,2,3\n",
+       {1, 2, 3},
+       "are 'mx', 'my', 'temp', the first three numbers"},
+  };
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.legend);
+    const SampleFile file = read(c.text);
+    EXPECT_EQ(file.samples, (std::vector<Eigen::Vector3d>{c.expected}));
+    ASSERT_EQ(file.warnings.size(), 1U);
+    EXPECT_NE(file.warnings[0].find(std::string(c.warning) + kAdvice), std::string::npos)
+        << file.warnings[0];
+  }
+  // Said once: the other sensor's warning already advises --columns.
+  const SampleFile accelerometer = read("ax,ay,az,temp\n1,2,3,20\n");
+  ASSERT_EQ(accelerometer.warnings.size(), 1U);
+  EXPECT_EQ(accelerometer.warnings[0].find("does not name a magnetometer's"), std::string::npos);
+  // Nothing to say when --columns chose them, nor without a header, nor for axis names.
+  EXPECT_TRUE(read("a,b,c,d\n0,1,2,3\n", {"2", "3", "4"}).warnings.empty());
+  EXPECT_TRUE(read("a,b,c,d\n0,1,2,3\n", {"b", "c", "d"}).warnings.empty());
+  EXPECT_TRUE(read("0,1,2\n").warnings.empty());
+  EXPECT_TRUE(read("t,x,y,z\n0,1,2,3\n").warnings.empty());
+  EXPECT_TRUE(read("x_counts y_counts z_counts intact\n1 2 3 1\n").warnings.empty());
 }
 
 TEST(SampleFile, SplitsAHeaderOnItsSeparatorOnlySoNamesMayHoldBlanks) {
@@ -956,11 +1015,13 @@ TEST(SampleFile, AHeaderWithMoreOrFewerNamesThanTheDataLineHasFieldsIsNamed) {
               std::string::npos)
         << error.what();
   }
-  // The header only names: a warning, and the first three numbers.
+  // The header only names: a warning, and the first three numbers (which it names no axes of).
   const SampleFile named_only = read("a,b\n1,2,3\n");
   EXPECT_EQ(named_only.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}}));
-  ASSERT_EQ(named_only.warnings.size(), 1U);
-  EXPECT_NE(named_only.warnings[0].find("2 names"), std::string::npos) << named_only.warnings[0];
+  ASSERT_EQ(named_only.warnings.size(), 2U);
+  EXPECT_NE(named_only.warnings[0].find("'a', 'b', field 3"), std::string::npos)
+      << named_only.warnings[0];
+  EXPECT_NE(named_only.warnings[1].find("2 names"), std::string::npos) << named_only.warnings[1];
   // A trailing comma on either side is no mismatch.
   EXPECT_TRUE(read("mx,my,mz\n1,2,3,\n").warnings.empty());
   EXPECT_TRUE(read("mx,my,mz,\n1,2,3\n").warnings.empty());
@@ -1007,10 +1068,13 @@ TEST(SampleFile, WithSkipBadATornFirstDataLineAfterAHeaderIsSkipped) {
                  "fields: its names cannot be matched to the fields; choose the columns by "
                  "number with --columns (nor has any later line as many fields)");
   }
-  // A header that only names: the warning is of the first line read, not of one skipped.
+  // A header that only names: the warning is of the first line read, not of one skipped (no
+  // width mismatch), and only that it names no axes.
   const SampleFile named_only = read("a,b,c\n2.5,-3\n1,2,3\n", {}, true);
   EXPECT_EQ(named_only.samples, (std::vector<Eigen::Vector3d>{{1, 2, 3}}));
-  EXPECT_TRUE(named_only.warnings.empty()) << named_only.warnings[0];
+  ASSERT_EQ(named_only.warnings.size(), 1U);
+  EXPECT_NE(named_only.warnings[0].find("does not name a magnetometer's"), std::string::npos)
+      << named_only.warnings[0];
 }
 
 TEST(SampleFile, AUnitInParenthesesOrBracketsReadsAsTheUnitSuffix) {

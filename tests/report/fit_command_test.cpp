@@ -628,9 +628,10 @@ std::vector<std::string> warnings_about(const std::string& err, const std::strin
 }
 
 // What magcal verify is told of a file is what magcal fit is told, by the same reader: the same
-// warnings on stderr (a torn first line kept, a header narrower than the data after metadata
-// lines, overflow markers left out), the same "no samples" reason, and the same counts of what
-// was left out in "samples"; a .gz file is read as gzip by both.
+// warnings on stderr (a torn first line kept, a header after metadata lines narrower than the
+// data and naming no magnetometer's axes, overflow markers left out), the same "no samples"
+// reason, and the same counts of what was left out in "samples"; a .gz file is read as gzip by
+// both.
 TEST_F(FitCommand, VerifyTellsOfTheFileWhatFitTells) {
   const RunResult fit = run({"--no-outlier-rejection", kBazhin});
   ASSERT_EQ(fit.exit_status, 0) << fit.err;
@@ -646,7 +647,7 @@ TEST_F(FitCommand, VerifyTellsOfTheFileWhatFitTells) {
     std::size_t warnings, skipped_lines, overflow;
   } cases[] = {
       {write_file("torn.txt", "ag: 1, 2, 3\n" + labelled_capture("Mag: %X, %Y, %Z")), 1, 0, 0},
-      {write_file("narrow.csv", narrow_header), 1, 1, 0},
+      {write_file("narrow.csv", narrow_header), 2, 1, 0},
       {gz, 1, 0, 3},
   };
   for (const auto& c : cases) {

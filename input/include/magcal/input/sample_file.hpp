@@ -142,6 +142,9 @@ class SampleFileError : public std::runtime_error {
 //   is_magnetometer_name), else axis letters with a unit (x_uT), else bare axis letters x, y, z,
 //   else the first three fields that are numbers on the first data line, passing over a column
 //   the header names as time (t, time, timestamp, "Time (s)", millis, TimeUS, time_ms, ...).
+//   A header that does not name a magnetometer's x, y and z so ("a,b,c,d", "mx,my,temp")
+//   gives these first three numbers too, with a warning naming them and advising --columns
+//   (unless the other-sensor warning below already speaks of them).
 //   Without a header (nor --columns) a line holds three numbers, as magcal decode reads it: a
 //   first data line of more is an error even with skip_bad (its first three may be a time or
 //   an accelerometer), listing its fields and a --columns that reads it.
