@@ -53,6 +53,8 @@ add_executable(magcal-sim magcal_sim.cpp)
 target_link_libraries(magcal-sim PRIVATE magcal_sim magcal_protocol magcal_warnings)
 target_link_libraries(magcal-sim PRIVATE magcal_version)
 target_link_libraries(magcal-sim PRIVATE magcal_cli)
+# magcal_input: the chip line --samples-out writes, as the reader reads it.
+target_link_libraries(magcal-sim PRIVATE magcal_input)
 
 install(TARGETS magcal magcal-sim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(TARGETS magcal-client RUNTIME DESTINATION "${CMAKE_INSTALL_LIBEXECDIR}/magcal")

@@ -20,6 +20,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <charconv>
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -31,6 +32,8 @@
 #include <vector>
 
 #include "magcal/cli/option_table.hpp"
+#include "magcal/input/sample_file.hpp"
+#include "magcal/motioncal_format.hpp"
 #include "magcal/protocol/command.hpp"
 #include "magcal/protocol/decoder.hpp"
 #include "magcal/sim/option_table.hpp"
@@ -93,7 +96,9 @@ const std::vector<magcal::cli::Option<SimCommand>>& program_options() {
       {{"linger", "SECONDS", "10",
         "--pty: after the last frame, wait up to this long for the reader to take every byte"},
        [](O& o, V v) { o.linger_s = parse_number(v); }},
-      {{"samples-out", "FILE", "", "for each frame, 'x y z 1' (intact) or 'x y z 0'"},
+      {{"samples-out", "FILE", "",
+        "for each frame, 'x y z 1' (intact) or 'x y z 0', after a chip line and a header "
+        "naming the unit: magcal fit reads it as it is"},
        [](O& o, V v) { o.samples_path = v; }},
       {{"help", "", "", "this text"}, [](O& o, V) { o.help = true; }},
       {{"version", "", "", "the version"}, [](O& o, V) { o.version = true; }},
@@ -210,6 +215,29 @@ timespec add_seconds(timespec t, double seconds) {
   return t;
 }
 
+// --samples-out's unit: counts as the chip reads them, or uT for motioncal, whose frames carry
+// 0.1 uT integers that magcal decode and magcal fit read in uT.
+struct SamplesUnit {
+  magcal::Unit unit;
+  double per_unit;  // what a frame carries per unit
+};
+SamplesUnit samples_unit(const magcal::sim::SimOptions& options) {
+  if (options.format == magcal::protocol::Format::motioncal)
+    return {magcal::Unit::microtesla, magcal::kMotionCalRawPerMicrotesla};
+  return {magcal::Unit::counts, 1};
+}
+
+// What --samples-out writes before its lines, so that `magcal fit FILE` reads it as it is: the
+// chip line magcald's GET /samples writes (the chip picks the overflow marker and the exports'
+// frame), then a header whose x_U, y_U, z_U names pick the columns and fix their unit.
+std::string samples_head(const magcal::sim::SimOptions& options) {
+  const magcal::Unit unit = samples_unit(options).unit;
+  return magcal::input::chip_comment_line(magcal::protocol::to_string(options.chip),
+                                          magcal::ChipSource::device) +
+         magcal::axis_column_name(0, unit) + " " + magcal::axis_column_name(1, unit) + " " +
+         magcal::axis_column_name(2, unit) + " intact\n";
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -291,6 +319,8 @@ int main(int argc, char** argv) {
                    std::strerror(errno));
       return 1;
     }
+    const std::string head = samples_head(options);
+    std::fputs(head.c_str(), samples_out);
   }
 
   // As fast as possible: batch frames into big writes. Paced: one write per frame, on time.
@@ -344,10 +374,17 @@ int main(int argc, char** argv) {
     const sim::EmittedFrame frame = simulator->next_frame(bytes);
     ++frame_index;
     if (samples_out != nullptr) {
+      // The shortest text that reads back as the same double: -42.2, not -42.200000000000003.
+      const double per_unit = samples_unit(options).per_unit;
       char line[128];
-      const int n = std::snprintf(line, sizeof line, "%.17g %.17g %.17g %d\n", frame.x, frame.y,
-                                  frame.z, frame.intact ? 1 : 0);
-      pending_samples.append(line, static_cast<std::size_t>(n));
+      char* end = line;
+      for (const double value : {frame.x, frame.y, frame.z}) {
+        end = std::to_chars(end, line + sizeof line, value / per_unit).ptr;
+        *end++ = ' ';
+      }
+      *end++ = frame.intact ? '1' : '0';
+      *end++ = '\n';
+      pending_samples.append(line, static_cast<std::size_t>(end - line));
     }
     const bool last = options.count && frame_index == *options.count;
     if (bytes.size() >= batch_bytes || last) {

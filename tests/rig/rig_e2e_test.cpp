@@ -255,36 +255,34 @@ TEST_F(Rig, MagcalVerifyAppliesAStoredCalibrationToASecondRotation) {
                   .exit_code,
               0);
   }
-  // Each line 'x y z 1': four numbers and no header, so the columns are named.
+  // Read as magcal-sim writes them: its header names the columns and their unit (counts).
   const fs::path result = dir_.path() / "result.json";
-  const auto fitted = run({MAGCAL_PATH, "fit", "--columns", "1,2,3", first.string()}, dir_.path());
+  const auto fitted = run({MAGCAL_PATH, "fit", first.string()}, dir_.path());
   ASSERT_EQ(fitted.exit_code, 0) << fitted.err;
   write_text(result, fitted.out);
 
-  const auto good = run({MAGCAL_PATH, "verify", "--columns", "1,2,3", "--calibration",
-                         result.string(), "--accept", config().string(), second.string()},
+  const auto good = run({MAGCAL_PATH, "verify", "--calibration", result.string(), "--accept",
+                         config().string(), second.string()},
                         dir_.path());
   EXPECT_EQ(good.exit_code, 0) << good.err;
   EXPECT_TRUE(json::parse(good.out)["acceptance"]["pass"]);
-  const auto wrong = run({MAGCAL_PATH, "verify", "--columns", "1,2,3", "--calibration",
-                          result.string(), "--accept", config().string(), other.string()},
+  const auto wrong = run({MAGCAL_PATH, "verify", "--calibration", result.string(), "--accept",
+                          config().string(), other.string()},
                          dir_.path());
   EXPECT_EQ(wrong.exit_code, 3) << wrong.err;
   EXPECT_NE(wrong.err.find("center_max"), std::string::npos) << wrong.err;
   // Without limits the default ones judge (residual_rms_max 0.1 of the field: the other unit's
   // hard iron is 0.26 of it off), exit 4; a result without a calibration is an input error.
-  const auto unlimited = run({MAGCAL_PATH, "verify", "--columns", "1,2,3", "--calibration",
-                              result.string(), other.string()},
-                             dir_.path());
+  const auto unlimited =
+      run({MAGCAL_PATH, "verify", "--calibration", result.string(), other.string()}, dir_.path());
   EXPECT_EQ(unlimited.exit_code, 4) << unlimited.err;
   EXPECT_NE(unlimited.err.find("not verified"), std::string::npos) << unlimited.err;
-  EXPECT_EQ(run({MAGCAL_PATH, "verify", "--columns", "1,2,3", "--calibration", result.string(),
-                 second.string()},
-                dir_.path())
-                .exit_code,
-            0);
+  EXPECT_EQ(
+      run({MAGCAL_PATH, "verify", "--calibration", result.string(), second.string()}, dir_.path())
+          .exit_code,
+      0);
   write_text(dir_.path() / "not-a-result.json", R"({"error": {"code": "TOO_FEW_SAMPLES"}})");
-  const auto refused = run({MAGCAL_PATH, "verify", "--columns", "1,2,3", "--calibration",
+  const auto refused = run({MAGCAL_PATH, "verify", "--calibration",
                             (dir_.path() / "not-a-result.json").string(), second.string()},
                            dir_.path());
   EXPECT_EQ(refused.exit_code, 2);

@@ -9,7 +9,7 @@ gtest_discover_tests(sim_tests TEST_PREFIX "sim.")
 if(TARGET magcal AND TARGET magcal-sim)
   add_executable(sim_process_tests sim_process_test.cpp)
   target_link_libraries(sim_process_tests PRIVATE magcal_sim magcal_protocol magcal_test_files
-    GTest::gtest_main magcal_warnings)
+    GTest::gtest_main magcal_warnings nlohmann_json::nlohmann_json)
   target_compile_definitions(sim_process_tests PRIVATE
     MAGCAL_SIM_EXE="$<TARGET_FILE:magcal-sim>" MAGCAL_EXE="$<TARGET_FILE:magcal>")
   add_dependencies(sim_process_tests magcal magcal-sim)

@@ -18,6 +18,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "magcal/protocol/command.hpp"
 #include "magcal/protocol/decoder.hpp"
 #include "magcal/sim/simulator.hpp"
@@ -62,15 +64,23 @@ std::string read_text(const std::string& path) {
   return s.str();
 }
 
+// --samples-out's lines: after its head, the chip line and the header (whose text
+// SamplesOutIsFittedAsItIsAndFindsTheTruth checks), 'x y z 1' or 'x y z 0'.
 std::vector<Sent> read_sent(const std::string& path) {
   std::vector<Sent> sent;
   std::istringstream in(read_text(path));
+  std::string line;
+  std::getline(in, line);
+  EXPECT_TRUE(line.starts_with("# chip: ")) << line;
+  std::getline(in, line);
+  EXPECT_TRUE(line.ends_with(" intact")) << line;
   Sent s{};
   int intact = 0;
   while (in >> s.xyz[0] >> s.xyz[1] >> s.xyz[2] >> intact) {
     s.intact = intact == 1;
     sent.push_back(s);
   }
+  EXPECT_TRUE(in.eof()) << "a line of " << path << " is not 'x y z 0|1'";
   return sent;
 }
 
@@ -200,7 +210,7 @@ TEST_F(SimProcess, FitOfABinaryCaptureSaysToDecodeItFirstAndThatPipeFits) {
 }
 
 // ascii lines come out as sent; MotionCal's integers of 0.1 uT come out in uT, each the double
-// nearest a tenth of what was sent, as the counters' "units" say.
+// nearest a tenth of what was sent, as the counters' "units" say and --samples-out writes them.
 TEST_F(SimProcess, TextStreamsDecodeExactly) {
   for (const char* format : {"ascii", "motioncal"}) {
     const bool motioncal = std::string(format) == "motioncal";
@@ -217,10 +227,7 @@ TEST_F(SimProcess, TextStreamsDecodeExactly) {
     ASSERT_EQ(decoded.size(), sent.size());
     for (std::size_t i = 0; i < sent.size(); ++i) {
       ASSERT_TRUE(sent[i].intact);
-      std::array<double, 3> expected = sent[i].xyz;
-      if (motioncal)
-        for (double& v : expected) v /= 10;
-      ASSERT_EQ(decoded[i], expected) << i;
+      ASSERT_EQ(decoded[i], sent[i].xyz) << i;
     }
     EXPECT_NE(d.counters.find(motioncal ? "\"units\": \"uT\"" : "\"units\": \"counts\""),
               std::string::npos)
@@ -615,6 +622,67 @@ TEST_F(SimProcess, TruthFileAndFieldSetTheModelInMicrotesla) {
       EXPECT_NEAR(std::sqrt(dx * dx + dy * dy + dz * dz), field_ut * kCountsPerUt, 1.0);
     }
   }
+}
+
+// --samples-out is read as it is by `magcal fit`, no option given: its header picks the columns
+// and names their unit, its chip line the chip, and the fit finds the truth the simulator was
+// given, in that unit.
+TEST_F(SimProcess, SamplesOutIsFittedAsItIsAndFindsTheTruth) {
+  const struct {
+    const char* format;
+    protocol::Chip chip;
+    Unit unit;
+    const char* head;
+    // 1 % of the field (523 counts, 48 uT): a fit of the wrong columns or unit is off by far
+    // more, and 3000 samples' noise (3.6 counts, 0.33 uT) moves b by a few hundredths of it.
+    double b_tolerance;
+  } cases[] = {
+      {"binary", protocol::Chip::hmc5883l, Unit::counts,
+       "# chip: hmc5883l\nx_counts y_counts z_counts intact\n", 5.2},
+      {"motioncal", protocol::Chip::qmc5883l, Unit::microtesla,
+       "# chip: qmc5883l\nx_uT y_uT z_uT intact\n", 0.48},
+  };
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.format);
+    ASSERT_EQ(run({kSim, "--rate", "0", "--count", "3000", "--seed", "5", "--format", c.format,
+                   "--chip", protocol::to_string(c.chip), "--output", "/dev/null", "--samples-out",
+                   path("sent.txt")}),
+              0);
+    EXPECT_TRUE(read_text(path("sent.txt")).starts_with(c.head));
+    SpawnOptions io;
+    io.stdout_path = path("fit.json");
+    io.stderr_path = path("fit.err");
+    ASSERT_EQ(run({kMagcal, "fit", path("sent.txt")}, io), 0) << read_text(path("fit.err"));
+    EXPECT_EQ(read_text(path("fit.err")), "");
+    const auto fit = nlohmann::json::parse(read_text(path("fit.json")));
+    EXPECT_EQ(fit.at("samples").at("total"), 3000);
+    EXPECT_EQ(fit.at("units"), to_string(c.unit));
+    EXPECT_EQ(fit.at("chip"), protocol::to_string(c.chip));
+    const sim::TrueCalibration truth =
+        sim::true_calibration({}, c.chip, sim::chip_defaults(c.chip).gain_code, c.unit);
+    for (std::size_t i = 0; i < 3; ++i)
+      EXPECT_NEAR(fit.at("calibration").at("b").at(i).get<double>(), truth.b[i], c.b_tolerance)
+          << "axis " << i;
+  }
+}
+
+// The chip line names the overflow marker: a QMC5883L's 32767 or -32768 is not fitted, as
+// magcal decode drops it, and counted in samples.overflow (the HMC5883L's -4096 would not be it).
+TEST_F(SimProcess, SamplesOutOfAQmcLeavesItsOverflowMarkersOutOfTheFit) {
+  ASSERT_EQ(run({kSim, "--rate", "0", "--count", "3000", "--seed", "6", "--chip", "qmc5883l",
+                 "--overflow", "0.05", "--output", "/dev/null", "--samples-out", path("sent.txt")}),
+            0);
+  const std::size_t overflowed = 3000 - count_intact(read_sent(path("sent.txt")));
+  EXPECT_GT(overflowed, 100u);  // the faults happened (about 150 expected)
+  SpawnOptions io;
+  io.stdout_path = path("fit.json");
+  io.stderr_path = path("fit.err");
+  ASSERT_EQ(run({kMagcal, "fit", path("sent.txt")}, io), 0) << read_text(path("fit.err"));
+  const auto fit = nlohmann::json::parse(read_text(path("fit.json")));
+  EXPECT_EQ(fit.at("samples").at("overflow"), overflowed);
+  EXPECT_EQ(fit.at("samples").at("total"), 3000 - overflowed);
+  EXPECT_NE(read_text(path("fit.err")).find("qmc5883l's overflow marker"), std::string::npos)
+      << read_text(path("fit.err"));
 }
 
 TEST_F(SimProcess, TheCommandLineAndTheDaemonsSpecMakeTheSameBytes) {
