@@ -88,6 +88,10 @@ std::string shell_quote(const std::string& text) {
   return out + "'";
 }
 
+const std::string kBazhin = std::string(MAGCAL_TESTDATA_DIR) + "/bazhin-ellipsoid/mag_out.txt";
+const std::string kCkExplorer =
+    std::string(MAGCAL_TESTDATA_DIR) + "/ck-explorer-accmag/acc_mag_log.csv";
+
 class FitCommand : public ::testing::Test {
  protected:
   fs::path write_file(const std::string& name, const std::string& text) {
@@ -119,13 +123,19 @@ class FitCommand : public ::testing::Test {
     return result;
   }
 
+  // The calibration verify's tests of the ck-explorer capture start from: the capture fitted in
+  // `units`, its result written to result.json. Its path, or empty (a failure added) when the
+  // fit failed.
+  fs::path ck_explorer_result(const std::string& units) {
+    const RunResult fit = run({"--units", units, kCkExplorer});
+    EXPECT_EQ(fit.exit_status, 0) << fit.err;
+    if (fit.exit_status != 0) return {};
+    return write_file("result.json", fit.out);
+  }
+
   TempDir temp_{"magcal-fit-test"};
   const fs::path& dir_ = temp_.path();
 };
-
-const std::string kBazhin = std::string(MAGCAL_TESTDATA_DIR) + "/bazhin-ellipsoid/mag_out.txt";
-const std::string kCkExplorer =
-    std::string(MAGCAL_TESTDATA_DIR) + "/ck-explorer-accmag/acc_mag_log.csv";
 
 TEST(NonFiniteWord, FindsNanAndInfAsWordsOnly) {
   EXPECT_TRUE(has_non_finite_word("{\"radius\": nan}"));
@@ -873,9 +883,8 @@ std::string scaled_ck_explorer(double factor) {
 // on a sphere of ~100, not 1: no verification, but a unit mismatch, said so with its own exit
 // status. Told the samples' unit, verify converts them and the rotation verifies.
 TEST_F(FitCommand, VerifyOfSamplesInAnotherUnitFailsNamingTheUnitsUnlessTold) {
-  const RunResult fit = run({"--units", "gauss", kCkExplorer});
-  ASSERT_EQ(fit.exit_status, 0) << fit.err;
-  const fs::path result = write_file("result.json", fit.out);
+  const fs::path result = ck_explorer_result("gauss");
+  ASSERT_FALSE(result.empty());
   const fs::path in_ut = write_file("in-ut.csv", scaled_ck_explorer(100));
 
   const RunResult same = run_tool("verify", {"--calibration", result.string(), kCkExplorer});
@@ -926,9 +935,8 @@ std::string shifted_ck_explorer(double shift_x) {
 // the default limits' checks in the JSON and on stderr what is off and what to do. --accept
 // replaces the defaults.
 TEST_F(FitCommand, VerifyWithoutAcceptFailsACalibrationFarOffTheUnitSphere) {
-  const RunResult fit = run({"--units", "gauss", kCkExplorer});
-  ASSERT_EQ(fit.exit_status, 0) << fit.err;
-  const fs::path result = write_file("result.json", fit.out);
+  const fs::path result = ck_explorer_result("gauss");
+  ASSERT_FALSE(result.empty());
   const RunResult same = run_tool("verify", {"--calibration", result.string(), kCkExplorer});
   ASSERT_EQ(same.exit_status, 0) << same.err;
   EXPECT_TRUE(json::parse(same.out).at("acceptance").at("pass").get<bool>());
@@ -960,10 +968,9 @@ TEST_F(FitCommand, VerifyWithoutAcceptFailsACalibrationFarOffTheUnitSphere) {
 // calibration verifies on a small turn too, where a sphere fitted to the samples drifts: the
 // capture's samples within 25 degrees of one direction.
 TEST_F(FitCommand, VerifyWithoutAcceptPassesARightCalibrationOnASmallTurn) {
-  const RunResult fit = run({"--units", "gauss", kCkExplorer});
-  ASSERT_EQ(fit.exit_status, 0) << fit.err;
-  const fs::path result = write_file("result.json", fit.out);
-  const json c = json::parse(fit.out).at("calibration");
+  const fs::path result = ck_explorer_result("gauss");
+  ASSERT_FALSE(result.empty());
+  const json c = json::parse(slurp(result)).at("calibration");
   Eigen::Matrix3d K;
   for (std::size_t i = 0; i < 3; ++i)
     for (std::size_t j = 0; j < 3; ++j)
@@ -1004,9 +1011,8 @@ TEST_F(FitCommand, VerifyWithoutAcceptPassesARightCalibrationOnASmallTurn) {
 // Samples whose unit was given are converted: a field mismatch then is no unit to give, and the
 // message says so (uT samples said to be mG land near 0 in gauss).
 TEST_F(FitCommand, VerifyOfConvertedSamplesThatMismatchDoesNotAskForTheirUnit) {
-  const RunResult fit = run({"--units", "gauss", kCkExplorer});
-  ASSERT_EQ(fit.exit_status, 0) << fit.err;
-  const fs::path result = write_file("result.json", fit.out);
+  const fs::path result = ck_explorer_result("gauss");
+  ASSERT_FALSE(result.empty());
   const fs::path in_ut = write_file("in-ut.csv", scaled_ck_explorer(100));
   const RunResult r =
       run_tool("verify", {"--calibration", result.string(), "--units", "mG", in_ut.string()});
@@ -1053,9 +1059,8 @@ TEST_F(FitCommand, APriorInAnotherUnitConvertsTheSamplesOrSaysToGiveTheirUnit) {
 // A finite sample that the conversion would make infinite (1e308 gauss in mG) is named as such,
 // not handed on for the verification to call "not a finite number".
 TEST_F(FitCommand, VerifyRefusesASampleItsConversionWouldMakeInfinite) {
-  const RunResult fit = run({"--units", "mG", kCkExplorer});
-  ASSERT_EQ(fit.exit_status, 0) << fit.err;
-  const fs::path result = write_file("result.json", fit.out);
+  const fs::path result = ck_explorer_result("mG");
+  ASSERT_FALSE(result.empty());
   const fs::path huge = write_file("huge.csv", scaled_ck_explorer(1) + "0,0,0,1e308,0,0\n");
   const RunResult r =
       run_tool("verify", {"--calibration", result.string(), "--units", "gauss", huge.string()});
@@ -1066,9 +1071,8 @@ TEST_F(FitCommand, VerifyRefusesASampleItsConversionWouldMakeInfinite) {
 // Counts have no fixed size in gauss: a unit verify cannot convert is an input error, and two
 // units that disagree are a usage error, as for `magcal fit`.
 TEST_F(FitCommand, VerifyRefusesUnitsItCannotConvertOrThatDisagree) {
-  const RunResult fit = run({"--units", "gauss", kCkExplorer});
-  ASSERT_EQ(fit.exit_status, 0) << fit.err;
-  const fs::path result = write_file("result.json", fit.out);
+  const fs::path result = ck_explorer_result("gauss");
+  ASSERT_FALSE(result.empty());
   const RunResult counts =
       run_tool("verify", {"--calibration", result.string(), "--units", "counts", kCkExplorer});
   EXPECT_EQ(counts.exit_status, 2);
