@@ -1619,7 +1619,8 @@ async function partReasons(context) {
   try {
     await waitFor('the early session\'s words', async () => {
       limit = await shown(early.id);
-      return limit.history.includes(words.max_samples) && limit.map.includes(words.max_samples);
+      return limit.status === words.max_samples && limit.history.includes(words.max_samples) &&
+          limit.map.includes(words.max_samples);
     }, 10000);
   } catch (_) {
     // reported by the check below, with what the page says
