@@ -999,7 +999,8 @@ double detail::nested_limit() {
   return kNestedZ;
 }
 
-double detail::nested_distance(const FitResult& simpler, const FitResult& reference) {
+double detail::nested_distance(const FitResult& simpler, const FitResult& reference,
+                               const Eigen::Matrix3d& more_K_stddev) {
   // A stddev of exactly 0 (noise-free data) must not turn rounding into a rejection.
   const double floor = 1e-9 * reference.field_radius;
   double worst = 0;
@@ -1009,8 +1010,9 @@ double detail::nested_distance(const FitResult& simpler, const FitResult& refere
   }
   const double k_floor = 1e-9 * largest_abs(reference.K);
   for (int i = 0; i < 9; ++i) {
-    worst = std::max(
-        worst, std::abs(simpler.K(i) - reference.K(i)) / std::max(reference.K_stddev(i), k_floor));
+    worst =
+        std::max(worst, std::abs(simpler.K(i) - reference.K(i)) /
+                            std::max(std::hypot(reference.K_stddev(i), more_K_stddev(i)), k_floor));
   }
   worst = std::max(worst, std::abs(simpler.field_radius - reference.field_radius) /
                               std::max(reference.field_radius_stddev, floor));

@@ -49,8 +49,11 @@ std::optional<FitRefusal> check_input(const std::vector<Eigen::Vector3d>& sample
                                       bool trim);
 
 // Nested-model test: the largest distance, in the reference's jackknife stddevs, between a
-// simpler model's b, K and field_radius and the reference's.
-double nested_distance(const FitResult& simpler, const FitResult& reference);
+// simpler model's b, K and field_radius and the reference's. `more_K_stddev`: a spread of the
+// difference in K that the reference's jackknife does not see (a prior's own error), added to
+// its K_stddev in quadrature.
+double nested_distance(const FitResult& simpler, const FitResult& reference,
+                       const Eigen::Matrix3d& more_K_stddev = Eigen::Matrix3d::Zero());
 
 // The automatic model's nested-test limit (kNestedZ), also used for a prior's shape.
 double nested_limit();

@@ -151,6 +151,29 @@ void prior_stddevs(const FitResult& y, const std::vector<Eigen::Vector3d>& sampl
 // Is the prior's shape still right? The noise the sphere needs against the earlier fit's, and
 // a free ellipsoid in the mapped coordinates against the sphere (the nested-model test). The
 // reason it is not, or nullopt.
+// The spread the prior's own error gives the shape of the mapped samples, per entry of the
+// free ellipsoid's K there: with the prior's K = K0 + E, the samples mapped by it lie on
+// c (I - E K0^-1) to first order (c = 1 / the sphere's radius), whose symmetric root's entries
+// are -c (F + F^T) / 2 with F = E K^-1. The prior's entries taken as independent, F(i,j) has the
+// stddev sqrt(sum_k S(i,k)^2 K^-1(k,j)^2) (S: the prior's K_stddev), and (F(i,j) + F(j,i)) / 2
+// at most the mean of its two terms' (their correlation unknown). A prior from a session as
+// short as the re-check has an error as large as the free fit's stddev: without it, the test
+// called an unchanged unit's prior stale in 3 of 25 fits (1500 samples each, full spheres).
+Eigen::Matrix3d prior_shape_stddev(const Prior& prior, double sphere_radius) {
+  const Eigen::Matrix3d K_inverse = prior.K.inverse();
+  Eigen::Matrix3d F_stddev;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) {
+      double variance = 0;
+      for (int k = 0; k < 3; ++k) {
+        variance += std::pow(prior.K_stddev(i, k) * K_inverse(k, j), 2);
+      }
+      F_stddev(i, j) = std::sqrt(variance);
+    }
+  }
+  return (F_stddev + F_stddev.transpose()) / (2 * sphere_radius);
+}
+
 std::optional<std::string> prior_staleness(const FitResult& r, const FitResult& y,
                                            const Prior& prior,
                                            const std::vector<Eigen::Vector3d>& mapped,
@@ -164,7 +187,8 @@ std::optional<std::string> prior_staleness(const FitResult& r, const FitResult& 
   FitRefusal ignored;
   const auto free = detail::fit_single_model(mapped, Model::full, sphere_options, ignored);
   if (!free) return std::nullopt;
-  const double distance = detail::nested_distance(y, free->result);
+  const double distance =
+      detail::nested_distance(y, free->result, prior_shape_stddev(prior, y.field_radius));
   if (distance > detail::nested_limit()) {
     return "a free ellipsoid differs from the prior's shape by " + std::to_string(distance) +
            " of its stddevs";

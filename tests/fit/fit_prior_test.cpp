@@ -87,6 +87,44 @@ TEST(Prior, AThirtyDegreeCapWithAFullSpherePriorFindsTheOffsetWithinOneCount) {
   EXPECT_LE(mismatches, 2);
 }
 
+// The prior's own error counts: a prior from a session as short as the re-check's (1500
+// samples each, full spheres, the same unit) deviates from the truth by as much as the free
+// fit's stddev, and a test by the free fit's stddev alone called the unit changed in most fits.
+TEST(Prior, APriorAsUncertainAsTheRecheckIsNotCalledStaleOnTheSameUnit) {
+  int mismatches = 0;
+  int detected = 0;
+  for (int seed = 0; seed < kSeeds; ++seed) {
+    FitOptions options;
+    options.model = Model::full;
+    const FitOutcome earlier =
+        fit_calibration(generate_samples(Truth{}, 1500, 1.0, 300 + seed), options);
+    ASSERT_TRUE(earlier.ok());
+    Prior prior;
+    prior.K = earlier.result->K;
+    prior.K_stddev = earlier.result->K_stddev;
+    prior.target_field = earlier.result->target_field;
+    prior.noise_sigma = earlier.result->noise_sigma;
+    const FitOutcome outcome =
+        fit_with_prior(generate_samples(Truth{}, 1500, 1.0, 400 + seed), prior, FitOptions{});
+    ASSERT_TRUE(outcome.ok()) << "seed " << seed;
+    if (has_issue(*outcome.result, IssueCode::prior_mismatch)) ++mismatches;
+    // The same prior on a unit whose soft iron did change (5 % more sensitivity along y) is
+    // still called stale: the prior's error widens the test by ~1.4, not by the change.
+    Truth changed;
+    changed.K = Eigen::Vector3d(1, 1.05, 1).asDiagonal() * Truth{}.K;
+    const FitOutcome stale =
+        fit_with_prior(generate_samples(changed, 1500, 1.0, 500 + seed), prior, FitOptions{});
+    ASSERT_TRUE(stale.ok()) << "seed " << seed;
+    if (has_issue(*stale.result, IssueCode::prior_mismatch)) ++detected;
+  }
+  std::printf(
+      "[prior] 1500-sample prior, 1500-sample re-check: mismatch %d/%d, a 5 %% change "
+      "detected %d/%d\n",
+      mismatches, kSeeds, detected, kSeeds);
+  EXPECT_LE(mismatches, 2);
+  EXPECT_EQ(detected, kSeeds);
+}
+
 TEST(Prior, AFieldOfAnotherStrengthIsFittedAsTheScale) {
   Truth weaker;
   weaker.K = Truth{}.K / 0.8;  // the field is 80 % of the prior's: raw samples shrink
