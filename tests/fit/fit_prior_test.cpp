@@ -26,17 +26,23 @@ constexpr double kMedianAbsZMin = 0.4;
 constexpr double kMedianAbsZMax = 1.3;
 constexpr int kSeeds = 25;
 
-Prior prior_from_full_sphere(const Truth& truth, std::uint64_t seed) {
+// The prior an earlier fit gives, as `magcal fit --prior RESULT.json` reads it.
+Prior prior_of(const FitResult& earlier) {
+  Prior prior;
+  prior.K = earlier.K;
+  prior.K_stddev = earlier.K_stddev;
+  prior.target_field = earlier.target_field;
+  prior.noise_sigma = earlier.noise_sigma;
+  return prior;
+}
+
+// A full-sphere fit of `count` samples (sigma 1) of `truth`, as a prior.
+Prior prior_from_full_sphere(const Truth& truth, std::uint64_t seed, std::size_t count = 20000) {
   FitOptions options;
   options.model = Model::full;
-  const FitOutcome full = fit_calibration(generate_samples(truth, 20000, 1.0, seed), options);
+  const FitOutcome full = fit_calibration(generate_samples(truth, count, 1.0, seed), options);
   EXPECT_TRUE(full.ok());
-  Prior prior;
-  prior.K = full.result->K;
-  prior.K_stddev = full.result->K_stddev;
-  prior.target_field = full.result->target_field;
-  prior.noise_sigma = full.result->noise_sigma;
-  return prior;
+  return full.ok() ? prior_of(*full.result) : Prior{};
 }
 
 std::vector<Eigen::Vector3d> small_cap(const Truth& truth, double half_angle_deg, std::size_t count,
@@ -94,18 +100,11 @@ TEST(Prior, APriorAsUncertainAsTheRecheckIsNotCalledStaleOnTheSameUnit) {
   int mismatches = 0;
   int detected = 0;
   for (int seed = 0; seed < kSeeds; ++seed) {
-    FitOptions options;
-    options.model = Model::full;
-    const FitOutcome earlier =
-        fit_calibration(generate_samples(Truth{}, 1500, 1.0, 300 + seed), options);
-    ASSERT_TRUE(earlier.ok());
-    Prior prior;
-    prior.K = earlier.result->K;
-    prior.K_stddev = earlier.result->K_stddev;
-    prior.target_field = earlier.result->target_field;
-    prior.noise_sigma = earlier.result->noise_sigma;
+    const Prior prior =
+        prior_from_full_sphere(Truth{}, 300 + static_cast<std::uint64_t>(seed), 1500);
     const FitOutcome outcome =
-        fit_with_prior(generate_samples(Truth{}, 1500, 1.0, 400 + seed), prior, FitOptions{});
+        fit_with_prior(generate_samples(Truth{}, 1500, 1.0, 400 + static_cast<std::uint64_t>(seed)),
+                       prior, FitOptions{});
     ASSERT_TRUE(outcome.ok()) << "seed " << seed;
     if (has_issue(*outcome.result, IssueCode::prior_mismatch)) ++mismatches;
     // The same prior on a unit whose soft iron did change (5 % more sensitivity along y) is
@@ -113,7 +112,8 @@ TEST(Prior, APriorAsUncertainAsTheRecheckIsNotCalledStaleOnTheSameUnit) {
     Truth changed;
     changed.K = Eigen::Vector3d(1, 1.05, 1).asDiagonal() * Truth{}.K;
     const FitOutcome stale =
-        fit_with_prior(generate_samples(changed, 1500, 1.0, 500 + seed), prior, FitOptions{});
+        fit_with_prior(generate_samples(changed, 1500, 1.0, 500 + static_cast<std::uint64_t>(seed)),
+                       prior, FitOptions{});
     ASSERT_TRUE(stale.ok()) << "seed " << seed;
     if (has_issue(*stale.result, IssueCode::prior_mismatch)) ++detected;
   }
@@ -167,11 +167,7 @@ TEST(Prior, TheResultHasThePriorsModel) {
   const FitOutcome fitted = fit_calibration(generate_samples(diagonal, 5000, 1.0, 90), options);
   ASSERT_TRUE(fitted.ok());
   ASSERT_EQ(fitted.result->model, Model::diagonal);
-  Prior prior;
-  prior.K = fitted.result->K;
-  prior.K_stddev = fitted.result->K_stddev;
-  prior.target_field = fitted.result->target_field;
-  prior.noise_sigma = fitted.result->noise_sigma;
+  const Prior prior = prior_of(*fitted.result);
   const FitOutcome checked = fit_with_prior(small_cap(diagonal, 60, 3000, 91), prior, FitOptions{});
   ASSERT_TRUE(checked.ok());
   EXPECT_EQ(checked.result->model, Model::diagonal);
