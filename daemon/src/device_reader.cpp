@@ -21,8 +21,10 @@ namespace {
 constexpr std::chrono::milliseconds kFirstBackoff{100};
 // identify at connect: a bridge answers in a few ms (~3 ms on the simulated AVR at 115200
 // baud), but an Arduino resets when its port is opened and sits in its bootloader for 1-2 s,
-// deaf. So identify is asked again after each silent second, and a bridge that stayed silent
-// kIdentifyAttempts times is taken as one without commands.
+// deaf. So identify is asked again after each silent second, and a bridge that sent frames and
+// left kIdentifyAttempts identifies unanswered is taken as one without commands. One that sent
+// nothing all that time (its board powered up later than its USB cable) may be still off: it
+// is asked again at its first frame.
 constexpr std::chrono::milliseconds kIdentifyTimeout{1000};
 constexpr int kIdentifyAttempts = 5;
 // At most this many commands wait at once; more are refused (a client flooding the API must
@@ -93,7 +95,7 @@ std::optional<std::string> DeviceReader::start() {
   log::info("device " + config_.display_path + " open at " + std::to_string(config_.baud) +
             " baud");
   read_more();
-  identify_on_connect();
+  ask_identify();
   return std::nullopt;
 }
 
@@ -160,7 +162,7 @@ void DeviceReader::try_open() {
   log::info("device " + config_.display_path + (ever_connected_ ? " reconnected" : " connected"));
   ever_connected_ = true;
   read_more();
-  identify_on_connect();
+  ask_identify();
 }
 
 void DeviceReader::schedule_reopen() {
@@ -222,6 +224,7 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
                        after.lines_ignored > before.lines_ignored;
     SensorState was = SensorState::unknown;
     bool silent = false;
+    bool ask_again = false;
     {
       std::lock_guard lock(status_mutex_);
       if (heard) {
@@ -251,6 +254,21 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
         refused_.lines += after.bad_lines - before.bad_lines;
       }
       if (!samples_.empty() && samples_.back().chip) frame_chip_ = samples_.back().chip;
+      // What the frames say is behind the bridge now: heartbeats none, readings their chip. An
+      // answer naming another was given before a sensor swap: not shown, nor patched by gains.
+      std::optional<std::optional<protocol::Chip>> frames_say;
+      if (sensor == SensorState::none) {
+        frames_say.emplace();
+      } else if (!samples_.empty() && samples_.back().chip) {
+        frames_say = samples_.back().chip;
+      }
+      if (frames_say && identity_ && identity_->chip != *frames_say) {
+        identity_.reset();
+        if (!identify_asking_ && identify_asked_for_ != frames_say) {
+          identify_asked_for_ = frames_say;
+          ask_again = true;
+        }
+      }
       was = sensor_;
       if (sensor == SensorState::none && sensor_ != SensorState::none) ++sensor_losses_;
       if (sensor != SensorState::unknown) sensor_ = sensor;
@@ -268,6 +286,11 @@ void DeviceReader::on_read(const boost::system::error_code& error, std::size_t b
                          now);
     }
     if (!acks_.empty()) on_acks(acks_);
+    if (heard && identify_when_heard_) {
+      identify_when_heard_ = false;
+      ask_again = !identify_asking_;
+    }
+    if (ask_again) ask_identify();
   }
   if (error) {
     // EOF (a tty whose other side went away) or EIO (a pulled USB cable, a closed pty master).
@@ -283,6 +306,10 @@ void DeviceReader::disconnect(const std::string& reason) {
   close_port();
   ack_parser_ = {};
   last_gain_.reset();
+  last_chip_.reset();
+  identify_asking_ = false;
+  identify_when_heard_ = false;
+  identify_asked_for_.reset();
   logged_units_refusal_ = false;
   {
     std::lock_guard lock(status_mutex_);
@@ -342,8 +369,8 @@ protocol::Format DeviceReader::sample_format() const {
 }
 
 ChipInUse DeviceReader::chip_in_use() const {
-  if (identity_ && identity_->chip) return {*identity_->chip, ChipSource::device};
   if (frame_chip_) return {*frame_chip_, ChipSource::device};
+  if (identity_ && identity_->chip) return {*identity_->chip, ChipSource::device};
   return {config_.chip, config_.chip_source};
 }
 
@@ -586,24 +613,51 @@ void DeviceReader::fail_pending(CommandResult::Outcome outcome) {
   }
 }
 
-void DeviceReader::identify_on_connect(int attempt) {
+void DeviceReader::ask_identify(int attempt) {
   // Text formats have no commands; `automatic` may still be a binary bridge. The format is the
   // decoder's, so once auto found text no more identify goes into a sketch's input.
   const protocol::Format format = decoder_ ? decoder_->format() : config_.format;
   if (format != protocol::Format::binary && format != protocol::Format::automatic) return;
-  start_command(protocol::Command::identify, {}, kIdentifyTimeout, connection_,
-                [this, attempt](CommandResult result) {
-                  if (result.outcome != CommandResult::Outcome::timeout) return;  // on_acks kept it
-                  if (attempt + 1 < kIdentifyAttempts) return identify_on_connect(attempt + 1);
-                  std::lock_guard lock(status_mutex_);
-                  commands_unanswered_ = !identity_.has_value();
-                });
+  bool heard = false;  // whether the bridge had sent anything when this one went out
+  {
+    std::lock_guard lock(status_mutex_);
+    heard = last_heard_at_.has_value();
+  }
+  identify_asking_ = true;
+  start_command(
+      protocol::Command::identify, {}, kIdentifyTimeout, connection_,
+      [this, attempt, heard](CommandResult result) {
+        if (result.outcome == CommandResult::Outcome::timeout && attempt + 1 < kIdentifyAttempts)
+          return ask_identify(attempt + 1);
+        identify_asking_ = false;
+        // Answered (on_acks kept it), or the connection ended.
+        if (result.outcome != CommandResult::Outcome::timeout) return;
+        if (!heard) {
+          identify_when_heard_ = true;
+          log::info("device " + config_.display_path + ": identify unanswered " +
+                    std::to_string(kIdentifyAttempts) +
+                    " times while the bridge sent nothing; asked again when it sends");
+          return;
+        }
+        std::lock_guard lock(status_mutex_);
+        commands_unanswered_ = !identity_.has_value();
+      });
 }
 
 void DeviceReader::track_gain(const std::vector<protocol::Sample>& samples) {
   for (std::size_t i = 0; i < samples.size(); ++i) {
     const protocol::Sample& sample = samples[i];
     if (!sample.gain_code) continue;
+    if (sample.chip && last_chip_ && *last_chip_ != *sample.chip) {
+      // Another sensor on the bridge: its gain code is its own chip's, no change of the last.
+      log::info("device " + config_.display_path + ": the frames' chip changed: " +
+                protocol::to_string(*last_chip_) + " -> " + protocol::to_string(*sample.chip) +
+                " at gain code " + std::to_string(*sample.gain_code));
+      last_chip_ = sample.chip;
+      last_gain_ = sample.gain_code;
+      continue;
+    }
+    if (sample.chip) last_chip_ = sample.chip;
     if (last_gain_ && *last_gain_ != *sample.gain_code) {
       GainChange change;
       change.at_utc = utc_iso8601(std::chrono::system_clock::now());
@@ -618,7 +672,7 @@ void DeviceReader::track_gain(const std::vector<protocol::Sample>& samples) {
       std::lock_guard lock(status_mutex_);
       if (gain_changes_.size() == kMaxGainChanges) gain_changes_.erase(gain_changes_.begin());
       gain_changes_.push_back(change);
-      if (identity_) identity_->gain_code = change.to;
+      if (identity_ && identity_->chip == sample.chip) identity_->gain_code = change.to;
     }
     last_gain_ = sample.gain_code;
   }

@@ -143,8 +143,8 @@ class DeviceReader {
   protocol::Units sample_units() const;
   // The format being decoded (the detected one once known, else --format's).
   protocol::Format sample_format() const;
-  // The chip /status names and the exports' driver: identify's answer, else the chip of the
-  // last binary frame, else the configured one.
+  // The chip /status names and the exports' driver: the chip of the last binary frame (what the
+  // samples are converted by), else identify's answer, else the configured one.
   ChipInUse sample_chip() const;
   // Logs stale transitions (called by the housekeeping timer).
   void check_stale();
@@ -189,7 +189,10 @@ class DeviceReader {
   void on_acks(const std::vector<protocol::Ack>& acks);
   // Disconnect or stop: every pending command ends with `outcome`.
   void fail_pending(CommandResult::Outcome outcome);
-  void identify_on_connect(int attempt = 0);
+  // identify, asked again after each unanswered second, kIdentifyAttempts times in all: at
+  // connect, at the first frame after a connect series the bridge heard nothing of, and when the
+  // frames name another sensor than the answer kept.
+  void ask_identify(int attempt = 0);
   void track_gain(const std::vector<protocol::Sample>& samples);
   ChipInUse chip_in_use() const;  // sample_chip(), status_mutex_ held
   // "every line refused ..." while lines came since the last sample and none was one (a CSV of
@@ -231,6 +234,13 @@ class DeviceReader {
   bool writing_ = false;
   std::uint16_t next_sequence_ = 1;
   std::optional<std::uint8_t> last_gain_;
+  std::optional<protocol::Chip> last_chip_;  // of the last sample with a chip (gain changes)
+  bool identify_asking_ = false;             // an ask_identify series waits for its answer
+  bool identify_when_heard_ = false;         // the connect series went out before any frame came
+  // What the frames said was behind the bridge (a chip, or none for heartbeats) when identify
+  // was last asked again for a mismatch: a bridge whose answer disagrees with its own frames is
+  // not asked on every read.
+  std::optional<std::optional<protocol::Chip>> identify_asked_for_;
   bool logged_units_refusal_ = false;  // this connection's
 
   // The commands other threads asked that have no result yet, so stop() can end each at once:

@@ -550,7 +550,12 @@ TEST(DeviceApi, APendingSelfTestIsNotTakenByASessionAfterAnUnplugAndReplug) {
 // It can also go silent, the port open: a hung microcontroller reads and sends nothing.
 class BridgeWithPluggableSensor {
  public:
-  BridgeWithPluggableSensor() : simulator_(options()), thread_([this] { run(); }) {}
+  // `silent`: it starts hung, as a board powered up after its USB-serial cable is plugged in.
+  explicit BridgeWithPluggableSensor(bool silent = false)
+      : hmc_(options(magcal::protocol::Chip::hmc5883l)),
+        qmc_(options(magcal::protocol::Chip::qmc5883l)),
+        silent_(silent),
+        thread_([this] { run(); }) {}
   ~BridgeWithPluggableSensor() {
     running_ = false;
     thread_.join();
@@ -559,14 +564,33 @@ class BridgeWithPluggableSensor {
   BridgeWithPluggableSensor& operator=(const BridgeWithPluggableSensor&) = delete;
 
   const std::string& slave_path() const { return pty_.slave_path(); }
-  void set_sensor(bool present) { sensor_present_ = present; }
+  // The HMC5883L plugged back in, or pulled.
+  void set_sensor(bool present) { sensor_ = present ? Sensor::hmc5883l : Sensor::none; }
+  // A QMC5883L plugged in where the HMC5883L was, the bridge staying connected.
+  void plug_qmc5883l() { sensor_ = Sensor::qmc5883l; }
   void set_silent(bool silent) { silent_ = silent; }
 
  private:
-  static magcal::sim::SimOptions options() {
+  enum class Sensor { none, hmc5883l, qmc5883l };
+  static magcal::sim::SimOptions options(magcal::protocol::Chip chip) {
     magcal::sim::SimOptions o;
     o.format = magcal::protocol::Format::binary;
+    o.chip = chip;
+    o.rate_hz = magcal::sim::chip_defaults(chip).rate_hz;
+    o.gain_code = magcal::sim::chip_defaults(chip).gain_code;
     return o;
+  }
+  // The firmware with no sensor: identify names none, every other command is NAKed.
+  static void answer_without_sensor(const magcal::protocol::CommandFrame& frame,
+                                    std::vector<std::uint8_t>& out) {
+    const std::uint8_t payload[MAGCAL_IDENTIFY_PAYLOAD] = {1, 0, MAGCAL_CHIP_NONE, 0, 0, 0, 0,
+                                                           0, 1};
+    const bool identify = frame.command == MAGCAL_CMD_IDENTIFY;
+    const std::size_t at = out.size();
+    out.resize(at + MAGCAL_ACK_MAX_SIZE);
+    out.resize(at + magcal_ack_encode(out.data() + at, frame.sequence, frame.command,
+                                      identify ? MAGCAL_ACK_OK : MAGCAL_NAK_NO_SENSOR,
+                                      identify ? payload : nullptr, identify ? sizeof payload : 0));
   }
   // Every 10 ms: answers the commands magcald wrote, then sends a reading or a heartbeat.
   void run() {
@@ -586,10 +610,16 @@ class BridgeWithPluggableSensor {
         const ssize_t n = ::read(pty_.master_fd(), buffer, sizeof buffer);
         std::vector<magcal::protocol::CommandFrame> frames;
         if (n > 0) parser.feed(buffer, static_cast<std::size_t>(n), frames);
-        for (const auto& frame : frames) simulator_.command(frame, out);
+        for (const auto& frame : frames) {
+          if (auto* chip = sensor()) {
+            chip->command(frame, out);
+          } else {
+            answer_without_sensor(frame, out);
+          }
+        }
       }
-      if (sensor_present_) {
-        next_sequence = static_cast<std::uint16_t>(simulator_.next_frame(out).sequence + 1);
+      if (auto* chip = sensor()) {
+        next_sequence = static_cast<std::uint16_t>(chip->next_frame(out).sequence + 1);
       } else {
         const std::size_t at = out.size();
         out.resize(at + MAGCAL_FRAME_SIZE);
@@ -599,10 +629,15 @@ class BridgeWithPluggableSensor {
     }
   }
 
+  magcal::sim::BridgeSimulator* sensor() {
+    const Sensor now = sensor_;
+    return now == Sensor::hmc5883l ? &hmc_ : now == Sensor::qmc5883l ? &qmc_ : nullptr;
+  }
+
   PtyPair pty_;
-  magcal::sim::BridgeSimulator simulator_;
-  std::atomic<bool> sensor_present_{true};
-  std::atomic<bool> silent_{false};
+  magcal::sim::BridgeSimulator hmc_, qmc_;
+  std::atomic<Sensor> sensor_{Sensor::hmc5883l};
+  std::atomic<bool> silent_;
   std::atomic<bool> running_{true};
   std::thread thread_;  // last: it uses the members above
 };
@@ -712,6 +747,86 @@ TEST(DeviceApi, APendingSelfTestIsNotTakenByASessionAfterTheBridgeWentSilent) {
     SCOPED_TRACE(started_while_silent ? "started while silent" : "started after the silence");
     judge(started_while_silent);
   }
+}
+
+// A board powered up after its USB-serial cable: the port opens on a bridge that hears and sends
+// nothing while the connect's identifies go out. It is no bridge without commands: asked again at
+// its first frame, it answers, and /device and the self-test work without a replug.
+TEST(DeviceApi, ABridgeSilentThroughTheConnectsIdentifiesIsAskedAgainAtItsFirstFrame) {
+  BridgeWithPluggableSensor bridge(/*silent=*/true);
+  auto daemon = start_daemon({"--device", bridge.slave_path(), "--format", "binary"});
+  const auto commands_unavailable = [&] {
+    return daemon->status()["device"]["commands_unavailable"];
+  };
+  // The end of the connect's series: the log says it, or (the wrong way) /status gives up.
+  ASSERT_TRUE(wait_until(
+      [&] {
+        return daemon->log_text().find(
+                   "identify unanswered 5 times while the bridge sent "
+                   "nothing") != std::string::npos ||
+               !commands_unavailable().is_null();
+      },
+      20s))
+      << daemon->log_text();
+  EXPECT_TRUE(commands_unavailable().is_null()) << daemon->status().dump();
+  EXPECT_FALSE(bridge_known(*daemon));
+
+  bridge.set_silent(false);
+  ASSERT_TRUE(wait_until([&] { return bridge_known(*daemon); }, 20s)) << daemon->log_text();
+  EXPECT_TRUE(commands_unavailable().is_null()) << daemon->status().dump();
+  EXPECT_EQ(daemon->status()["device"]["reconnects"], 0);
+  const auto device = daemon->get("/device");
+  ASSERT_EQ(device.status, 200) << device.body;
+  EXPECT_EQ(device.json()["chip"], "hmc5883l") << device.body;
+  const auto tested = daemon->post("/selftest");
+  EXPECT_EQ(tested.status, 200) << tested.body;
+}
+
+// What /status says of the bridge: device.chip and device.bridge's chip, range and LSB/G.
+std::string bridge_in_status(const DaemonProcess& daemon) {
+  const json device = daemon.status()["device"];
+  const json& bridge = device["bridge"];
+  std::string text = device.value("chip", std::string("?")) + " | ";
+  if (!bridge.is_object()) return text + "no bridge";
+  text += bridge.value("chip", std::string("?"));
+  for (const char* key : {"range", "lsb_per_gauss"})
+    text += " " + (bridge.contains(key) ? bridge[key].dump() : std::string("-"));
+  return text;
+}
+
+// An HMC5883L pulled from a live bridge and a QMC5883L plugged in, USB connected all along: the
+// identify answer of the HMC5883L goes with its sensor, /status names the QMC5883L at its own
+// range with no GET /device asked, and the log calls it a chip change, not a gain change.
+TEST(DeviceApi, ASensorSwappedOnALiveBridgeIsNamedInStatusWithItsOwnRange) {
+  BridgeWithPluggableSensor bridge;
+  auto daemon = start_daemon({"--device", bridge.slave_path(), "--format", "binary"});
+  ASSERT_TRUE(
+      wait_until([&] { return bridge_in_status(*daemon) == "hmc5883l | hmc5883l 1 1090.0"; }, 20s))
+      << bridge_in_status(*daemon) << "\n"
+      << daemon->log_text();
+
+  bridge.set_sensor(false);
+  ASSERT_TRUE(wait_until([&] { return sensor_state(*daemon) == "none"; }, 20s))
+      << daemon->log_text();
+  // The bridge asked again says it has none; the samples were the HMC5883L's.
+  EXPECT_TRUE(wait_until([&] { return bridge_in_status(*daemon) == "hmc5883l | none 0 -"; }, 20s))
+      << bridge_in_status(*daemon);
+
+  bridge.plug_qmc5883l();
+  EXPECT_TRUE(
+      wait_until([&] { return bridge_in_status(*daemon) == "qmc5883l | qmc5883l 0 12000.0"; }, 20s))
+      << bridge_in_status(*daemon) << "\n"
+      << daemon->log_text();
+  const json status = daemon->status();
+  EXPECT_EQ(status["device"]["reconnects"], 0) << "the swap must be the sensor's, not the port's";
+  const std::string log = daemon->log_text();
+  EXPECT_NE(log.find(": the frames' chip changed: hmc5883l -> qmc5883l at gain code 0"),
+            std::string::npos)
+      << log;
+  EXPECT_EQ(log.find("gain code 1 -> 0"), std::string::npos) << log;
+  const auto device = daemon->get("/device");
+  ASSERT_EQ(device.status, 200) << device.body;
+  EXPECT_EQ(device.json()["gain_changes"], json::array()) << device.body;
 }
 
 // Only the newest kMaxPendingSelfTests (10) pending self-tests are kept: the file is rewritten
