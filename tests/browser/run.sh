@@ -19,7 +19,7 @@ for need in node npm /usr/bin/chromium; do
 done
 work=$build_dir/npm
 mkdir -p "$work"
-cp "$src/package.json" "$src/package-lock.json" "$src/test.mjs" "$work/"
+cp "$src/package.json" "$src/package-lock.json" "$src/test.mjs" "$src/pty_bridge.py" "$work/"
 stamp=$work/node_modules/.magcal-installed-lock
 if ! cmp -s "$src/package-lock.json" "$stamp"; then
   (cd "$work" && npm ci --prefer-offline --no-audit --no-fund --loglevel=error)
