@@ -5,9 +5,10 @@
 add_test(NAME browser_page
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/run.sh $<TARGET_FILE:magcald> $<TARGET_FILE:magcal-sim>
                  ${CMAKE_CURRENT_BINARY_DIR})
-# A browser cannot run under ASan, and the test takes ~3-4 min on a loaded machine (eleven daemons,
-# a restart, waits for a live fit to pass, a 2 s bridge timeout, a bridge frozen then killed).
-set_tests_properties(browser_page PROPERTIES LABELS "no_sanitizer;slow" TIMEOUT 480)
+# A browser cannot run under ASan, and the test takes ~4-5 min on a loaded machine (fourteen
+# daemons, a restart, waits for a live fit to pass, a 2 s bridge timeout, bridges frozen then
+# killed).
+set_tests_properties(browser_page PROPERTIES LABELS "no_sanitizer;slow" TIMEOUT 540)
 # Not in the arm64 subset: the page's refresh timing against an emulated daemon says nothing about
 # arm64, and the page and Chromium are the same on every architecture.
 

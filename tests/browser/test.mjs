@@ -40,6 +40,10 @@
 // Part 12 (auto-stop at 60 %): the card, the map, the guidance and the history show the session's
 // one coverage, the figure it stopped on, as /status does; then the result's; an estimate is said
 // to be one.
+// Part 13 (devicestate: bridges on ptys): a bridge sending heartbeats is said to have no sensor,
+// refused text lines are said with the daemon's reason, neither is to be replugged; a text device
+// is not asked GET /device; a Start refused for another client's session stays until the
+// operator acts; the self-test panel follows a bridge gone silent and another client's self-test.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
@@ -48,6 +52,7 @@ import net from 'node:net';
 import os from 'node:os';
 import path from 'node:path';
 import { createRequire } from 'node:module';
+import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
 
 // axe-core (npm, from the committed lock) is evaluated into the page through the DevTools
@@ -115,7 +120,7 @@ const cleanups = [];  // run in reverse at the end, failure or not
 const daemons = [];   // child processes, killed outright if the whole test hangs
 
 // Last resort: a hung browser or daemon must not outlive the test.
-const HARD_LIMIT_MS = 420000;
+const HARD_LIMIT_MS = 480000;
 setTimeout(() => {
   console.error(`FAILED: the test did not finish within ${HARD_LIMIT_MS / 1000} s`);
   for (const child of daemons) child.kill('SIGKILL');
@@ -1052,6 +1057,147 @@ async function partDeviceGone(context) {
   await page.close();
 }
 
+// ------------------------------------------------------------------ part 13: what the device does
+
+// A bridge on a pty that sends no sample (tests/browser/pty_bridge.py heartbeat|lines): resolves
+// to {bridge, ptyPath} once it has named its pty; killed at the end.
+async function spawnPtyBridge(mode) {
+  const bridge = spawn('python3', [path.join(path.dirname(fileURLToPath(import.meta.url)), 'pty_bridge.py'), mode],
+                       { stdio: ['ignore', 'pipe', 'inherit'] });
+  daemons.push(bridge);
+  cleanups.push(() => bridge.kill('SIGTERM'));
+  const ptyPath = await new Promise((resolve, reject) => {
+    let out = '';
+    bridge.stdout.on('data', (chunk) => {
+      out += chunk;
+      if (out.includes('\n')) resolve(out.split('\n')[0].trim());
+    });
+    bridge.on('exit', (code) => reject(new Error(`pty_bridge.py exited (${code}) before naming its pty`)));
+  });
+  return { bridge, ptyPath };
+}
+
+// The page says what the device does, as /status says it: a bridge sending heartbeats has no
+// sensor (check the wiring), a device whose every line is refused is told apart from a silent
+// one (check the sketch and --format, with the daemon's reason), neither is told to be replugged,
+// and a device that takes no commands is not asked GET /device: the panel says why it has no
+// controls, with no alert. A Start refused because another client started a session stays on
+// screen, naming that session, until the operator acts. The self-test panel follows a bridge
+// that went silent after a self-test (the daemon then lets no session take it) and a self-test
+// run by another client.
+async function partDeviceState(context) {
+  const heartbeats = await spawnPtyBridge('heartbeat');
+  const hb = await startDaemon('heartbeat', ['--stale-after', '1'], null, '', heartbeats.ptyPath);
+  const h = await context.newPage();
+  const hProblems = watchPage(h, 'heartbeat', false, '401|404|409|501|504');
+  await h.goto(`${hb.base}/`);
+  await waitFor('the badge to say no sensor', async () => (await data(h, '#device', 'why')) === 'no-sensor', 20000);
+  await h.click('#start');
+  await waitFor('collecting', async () => (await text(h, '#state')) === 'collecting');
+  const noSensor = 'The bridge answers but no sensor does: check the sensor\'s wiring before turning further';
+  await waitFor('the guidance for a bridge without its sensor',
+                async () => (await text(h, '#guide-text')).startsWith(noSensor) &&
+                            (await text(h, '#live-ready')).startsWith(noSensor), 10000);
+  const hStatus = (await apiJson(hb.base, '/status')).device;
+  const hSaid = `${await text(h, '#guide-text')} ${await text(h, '#live-ready')} ${await text(h, '#device')}`;
+  check(hStatus.sensor === 'none' && !/sends nothing|replug/.test(hSaid) &&
+            /not current, no sensor answers/.test(await h.locator('#glyph-now').getAttribute('aria-label')),
+        `device state: a bridge sending heartbeats is said to have no sensor, not to be silent ("${await text(h, '#guide-text')}")`,
+        JSON.stringify({ device: hStatus, said: hSaid }));
+  await checkAxe(h, 'a bridge without its sensor, collecting');
+  await h.click('#stop');
+  await waitFor('stopped', async () => (await text(h, '#state')) === 'stopped');
+  check(hProblems.length === 0, 'device state, heartbeats: no page errors', hProblems.join('; '));
+  await h.close();
+  await hb.stop();
+
+  // Text lines of 6 numbers under --format ascii: every one refused, so no commands either.
+  const lines = await spawnPtyBridge('lines');
+  const ascii = await startDaemon('lines', ['--stale-after', '1', '--format', 'ascii'], null, '', lines.ptyPath);
+  await waitFor('/status to say the lines are refused',
+                async () => /every line refused/.test((await apiJson(ascii.base, '/status')).device.error || ''), 20000, 200);
+  const t = await context.newPage();
+  const tProblems = watchPage(t, 'lines', false, '401|404|409');
+  const asked = [];
+  t.on('request', (request) => {
+    if (new URL(request.url()).pathname.startsWith('/device')) asked.push(request.url());
+  });
+  await t.goto(`${ascii.base}/`);
+  await waitFor('the badge to say the lines are refused', async () => (await data(t, '#device', 'why')) === 'refused', 20000);
+  const refusedGuide = await waitFor('the guidance for refused lines', async () => {
+    const guide = await text(t, '#guide-text');
+    return guide.startsWith('The device\'s lines are refused (every line refused: ') ? guide : null;
+  }, 10000);
+  const tStatus = (await apiJson(ascii.base, '/status')).device;
+  check(refusedGuide.includes(`the first: ${tStatus.error.split('; the first: ')[1].split('; the latest')[0]}`) && /6 numbers, where a line holds 3/.test(refusedGuide) &&
+            /check the sketch on the bridge and the --format/.test(refusedGuide) && !/sends nothing|replug/.test(refusedGuide),
+        `device state: refused lines are said with the daemon's reason and what to check ("${refusedGuide}")`,
+        JSON.stringify(tStatus));
+  // Several statuses later: still no GET /device, and the reason is a note, not an alert.
+  const countAt = Number(await data(t, 'body', 'statusCount'));
+  await waitFor('four more statuses', async () => Number(await data(t, 'body', 'statusCount')) >= countAt + 4);
+  const note = await text(t, '#device-note');
+  check(asked.length === 0 && await t.locator('#device-message').isHidden() && typeof tStatus.commands_unavailable === 'string' &&
+            note === `No rate, range or self-test controls: ${tStatus.commands_unavailable}.` &&
+            await t.locator('#selftest').isDisabled(),
+        `device state: a text device is not asked GET /device, and the panel says why it has no controls ("${note}")`,
+        JSON.stringify({ asked, message: await text(t, '#device-message') }));
+  await checkAxe(t, 'a text device whose lines are refused');
+  check(tProblems.length === 0, 'device state, refused lines: no page errors', tProblems.join('; '));
+  await t.close();
+  await ascii.stop();
+
+  // A Start refused because another client started a session first.
+  const { sim, ptyPath } = await spawnPtySim(['--rate', '75']);
+  const rig = await startDaemon('refused-start', [], null, '', ptyPath);
+  const { page, problems } = await openDevicePage(context, rig.base, 'refused-start', '401|404|409');
+  const other = await apiPost(rig.base, '/start', {}, { label: 'operator B' });
+  // As if pressed before the page had heard of it: the button is enabled by hand.
+  await page.locator('#start').evaluate((button) => {
+    button.disabled = false;
+    button.click();
+  });
+  await waitFor('the refused Start on the page', async () => (await data(page, '#error', 'code')) === 'ALREADY_COLLECTING');
+  await waitFor('the page to show the other session', async () => (await text(page, '#state')) === 'collecting');
+  const heard = Number(await data(page, 'body', 'statusCount'));
+  await waitFor('four more statuses', async () => Number(await data(page, 'body', 'statusCount')) >= heard + 4);
+  const refusal = await text(page, '#error');
+  check(!(await page.locator('#error').isHidden()) && refusal.includes(`another client started session ${other.id} (operator B)`),
+        `device state: a refused Start stays on screen once the state changed, naming the other session ("${refusal}")`);
+  await page.click('#stop');
+  await waitFor('stopped', async () => (await text(page, '#state')) === 'stopped');
+  check(await page.locator('#error').isHidden(), 'device state: the refusal goes once the operator acts (Stop)');
+
+  // A self-test, then the bridge silent for over 1 s: no session will take it, and the panel says
+  // so once the bridge is back.
+  await waitFor('the controls between sessions', async () => !(await page.locator('#selftest').isDisabled()));
+  const first = await selfTestFromPage(page);
+  await waitFor('the pending self-test', async () => (await data(page, '#selftest-kept', 'pending')) === '1');
+  check(first.status === 200 && first.body.session_id === null, 'device state: a self-test between sessions is pending');
+  sim.kill('SIGSTOP');
+  await waitFor('the bridge silent for over 1.5 s', async () => {
+    const d = (await apiJson(rig.base, '/status')).device;
+    return d.stale && d.last_frame_age_s > 1.5;
+  }, 20000, 100);
+  sim.kill('SIGCONT');
+  await waitFor('the panel to say no session takes it', async () => (await data(page, '#selftest-kept', 'notTaken')) === '1' &&
+                                                                  (await data(page, '#selftest-kept', 'pending')) === '0', 20000);
+  const refusedTest = await text(page, '#selftest-kept');
+  const { pending_self_tests: listed } = await deviceNow(rig.base);
+  check(listed.length === 1 && /went silent/.test(listed[0].not_taken) && refusedTest.includes(listed[0].not_taken) &&
+            !/waiting for the next session/.test(refusedTest),
+        `device state: after the bridge went silent the panel says the self-test is kept by no session ("${refusedTest}")`);
+  await waitFor('the device message to clear', async () => page.locator('#device-message').isHidden(), 10000);
+  // Another client runs one: the panel shows it without a reload.
+  await apiPost(rig.base, '/selftest', {}, undefined);
+  await waitFor('the other client\'s self-test on the panel', async () => (await data(page, '#selftest-kept', 'pending')) === '1', 20000);
+  check(/^A self-test is waiting for the next session on /.test(await text(page, '#selftest-kept')),
+        `device state: a self-test run by another client shows on the panel ("${await text(page, '#selftest-kept')}")`);
+  check(problems.length === 0, 'device state, refused start and self-tests: no page errors', problems.join('; '));
+  await page.close();
+  await rig.stop();
+}
+
 // ------------------------------------------------------------------ part 6: the daemon's unit
 
 // The page's units follow the daemon's (/status units), here --units mG: the fit-units choice
@@ -1904,7 +2050,8 @@ async function partToken(context) {
 // Every part in the order run; `--parts restart,guidance` runs those only (ctest runs all).
 const PARTS = { open: partOpen, restart: partRestart, guidance: partGuidance, gone: partDeviceGone,
                 units: partUnits, history: partHistory, device: partDevice, reasons: partReasons,
-                prior: partPrior, streams: partStreams, coverage: partCoverage, token: partToken };
+                prior: partPrior, streams: partStreams, coverage: partCoverage, devicestate: partDeviceState,
+                token: partToken };
 const partsIndex = process.argv.indexOf('--parts');
 const chosen = partsIndex < 0 ? Object.keys(PARTS) : process.argv[partsIndex + 1].split(',');
 

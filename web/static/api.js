@@ -72,7 +72,8 @@ export async function errorText(response) {
 }
 
 // The error line. An error stays only while it is true: a network error until the daemon is
-// reachable again, any other until the state it was about changes or the next action succeeds.
+// reachable again, one given a state until that state changes, and any until the next action
+// replaces it (one given no state, as a refusal that describes the state to come, stays so).
 let shownError = null;  // {code, state} of the error shown
 
 export function showError(text, code, state) {

@@ -8,13 +8,16 @@
 // take (`not_taken`: the unit may have changed since) is said so, with the daemon's reason.
 import { api } from './api.js';
 import { $, clockTime, escapeHtml, keepFocus, setText } from './format.js';
+import { NO_SENSOR } from './state.js';
 
 let device = null;    // the last GET /device (or /device/config) answer
 let bridgeKey = null; // what /status said about the bridge when `device` was fetched
 let busy = false;     // a device request is in flight
 let loading = false;  // a GET /device is in flight
 let sessionKey = null; // the session /status named when `device` was fetched
-let view = { reachable: false, collecting: false, connected: false, session: null };
+let healthKey = null;  // /status device stale and sensor when `device` was fetched
+let loadedAt = 0;      // Date.now() when the last GET /device ended
+let view = { reachable: false, collecting: false, connected: false, session: null, noCommands: null };
 
 // Plain words for the daemon's error codes (web/API.md "Device"), the first row whose code and
 // message (when given) match; the daemon's own message follows them.
@@ -24,7 +27,7 @@ const PLAIN = [
   // A stop of magcald closes the device and answers every command with this code.
   ['DEVICE_UNAVAILABLE', /stopping/, 'The daemon is stopping and has closed the device: try again once it is back.'],
   ['DEVICE_UNAVAILABLE', null, 'The device is not connected.'],
-  ['NO_SENSOR', null, 'The bridge answers but no sensor does: check the sensor\'s wiring.'],
+  ['NO_SENSOR', null, `${NO_SENSOR.gone}: ${NO_SENSOR.act}.`],
   ['COLLECTING', null, 'A session is collecting: the rate and range change only between sessions. Stop it first.'],
   ['UNSUPPORTED_VALUE', null, 'The chip does not have that value.'],
   ['BRIDGE_ERROR', null, 'The bridge refused the command.'],
@@ -55,38 +58,62 @@ function say(what, error) {
     el.hidden = true;
     el.textContent = '';
     el.dataset.code = '';
+    el.dataset.what = '';
     return;
   }
   el.hidden = false;
   el.dataset.code = error.code;
+  el.dataset.what = what;
   el.textContent = `${what}: ${plainError(error)}${error.message ? ` (${error.message})` : ''}`;
 }
 
 // On every status: refetch /device when the bridge's identity changed (a connect, a change from
-// here or elsewhere) or a session started (it takes the pending self-tests of its bridge); keep
-// the controls in step with the state.
+// here or elsewhere), a session started (it takes the pending self-tests of its bridge), the
+// bridge came back from silence or lost or found its sensor (the daemon may then refuse a
+// pending self-test to every session: `not_taken`), and between sessions every few seconds, as
+// /status says nothing of self-tests (one run by curl or another page). A device that takes no
+// commands (/status `commands_unavailable`) is not asked: the panel says why it has no controls.
+// Keeps the controls in step with the state.
 export function onStatus(status) {
   const d = status.device || {};
   view.collecting = status.state === 'collecting';
   view.connected = Boolean(d.connected);
   view.session = status.session || null;
-  const key = `${d.connected ? 'on' : 'off'} ${JSON.stringify(d.bridge ?? null)}`;
+  view.noCommands = d.connected && d.commands_unavailable ? d.commands_unavailable : null;
+  const key = `${d.connected ? 'on' : 'off'} ${JSON.stringify(d.bridge ?? null)} ${view.noCommands}`;
   const session = status.session ? status.session.id : '';
+  const health = `${d.stale} ${d.sensor}`;
+  // A silent bridge would only time out (504): it is asked again once it sends. One sending
+  // heartbeats answers (its sensor is missing, not its bridge).
+  const silent = d.stale && d.sensor !== 'none';
+  const asks = d.connected && !view.noCommands && !silent;
+  if (!asks && key === bridgeKey) healthKey = health;
   if (key !== bridgeKey && !busy) {
     bridgeKey = key;
     sessionKey = session;
-    if (d.connected) load();
+    healthKey = health;
+    if (asks) load();
+    else if (d.connected && !view.noCommands) bridgeKey = null;  // silent: asked once it sends
     else {
       device = null;
       render();
+      if ($('device-message').dataset.what === 'device') say('', null);
     }
-  } else if (d.connected && device && !busy && !loading && (session !== sessionKey || takesPending())) {
+  } else if (asks && !busy && !loading &&
+             (session !== sessionKey || health !== healthKey || takesPending() || reloadDue())) {
     sessionKey = session;
+    healthKey = health;
     load(false);
   }
   // "A session is collecting" stops being true when it stops.
   if (!view.collecting && $('device-message').dataset.code === 'COLLECTING') say('', null);
   renderControls();
+}
+
+// Between sessions, in a tab that is seen: a GET /device is one command round trip to the bridge.
+const RELOAD_EVERY_MS = 5000;
+function reloadDue() {
+  return !view.collecting && !document.hidden && Date.now() - loadedAt >= RELOAD_EVERY_MS;
 }
 
 export function onConnection(reachable) {
@@ -102,8 +129,8 @@ function takesPending() {
   return device.pending_self_tests.some((test) => !test.not_taken && JSON.stringify(test.bridge ?? null) === bridge);
 }
 
-// `clear`: a good answer ends the message shown (an earlier /device failure); a refetch for the
-// self-tests leaves a message about something else in place.
+// `clear`: a good answer ends the message shown; a refetch ends only an earlier /device failure
+// (a bridge that did not answer while it was silent) and leaves one about something else.
 async function load(clear = true) {
   loading = true;
   try {
@@ -116,12 +143,13 @@ async function load(clear = true) {
     }
     device = await response.json();
     render();
-    if (clear) say('', null);
+    if (clear || $('device-message').dataset.what === 'device') say('', null);
   } catch (_) {
     // the connection state says the daemon is unreachable; the next status retries
     bridgeKey = null;
   } finally {
     loading = false;
+    loadedAt = Date.now();
   }
 }
 
@@ -192,6 +220,7 @@ function renderControls() {
   let note = '';
   if (!view.reachable) note = '';
   else if (!view.connected) note = 'No device connected.';
+  else if (view.noCommands) note = `No rate, range or self-test controls: ${view.noCommands}.`;
   else if (!device) note = 'The bridge has not identified itself (a text device or firmware without commands has no controls).';
   else if (view.collecting) note = 'A session is collecting: the rate and range are fixed until it stops.';
   setText('device-note', note);

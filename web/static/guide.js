@@ -94,11 +94,11 @@ export function renderGuide({ coverage, current, state, device, fitted }) {
   guide.dataset.state = state || '';
   guide.dataset.device = device ? device.state : '';
   guide.dataset.fitted = fitted ? 'true' : 'false';
-  const replug = gone ? ` ${gone}: replug it before a new session.` : '';
+  const replug = gone ? ` ${gone}: ${device.act} before a new session.` : '';
   if (gone && state === 'collecting') {
     guide.dataset.axis = '';
     guide.dataset.want = '';
-    setText('guide-text', `${gone}: replug it before turning further. No turn is recorded until it is ` +
+    setText('guide-text', `${gone}: ${device.act} before turning further. No turn is recorded until it is ` +
                               'back; the session goes on collecting then.');
     want = null;
     current = null;
@@ -116,7 +116,7 @@ export function renderGuide({ coverage, current, state, device, fitted }) {
     want = null;
   } else if (!want) {
     guide.dataset.axis = '';
-    setText('guide-text', gone ? `${gone}: replug it, then Start a session and turn the device.`
+    setText('guide-text', gone ? `${gone}: ${device.act}, then Start a session and turn the device.`
                                : 'Start a session and turn the device: the guidance follows the map.');
   } else if (want.done) {
     guide.dataset.axis = '';
@@ -134,7 +134,7 @@ export function renderGuide({ coverage, current, state, device, fitted }) {
   // so the direction last seen is not its pose now.
   const notFed = state === 'stopped' || state === 'idle';
   const nowUnknown = gone && state === 'collecting'
-    ? `not current, ${device.state === 'stale' ? 'the device sends nothing' : 'the device is disconnected'}`
+    ? `not current, ${device.short}`
     : notFed ? 'not current, no session collects' : 'not known yet';
   // The caption too: a glyph of the sensor with no arrow would read as "now" otherwise.
   $('glyph-now').dataset.current = current ? 'true' : 'false';

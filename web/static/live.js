@@ -40,7 +40,7 @@ function checkName(code) {
   return typeof name === 'function' ? name(live.units) : name;
 }
 
-// situation: {gone, fitted, coverage}: why the device is gone (deviceCondition's words) or null,
+// situation: {gone, fitted, coverage}: why the device is gone and what to do, or null,
 // the stopped session's own result or null, both of which change what the panel says to do, and
 // the session's coverage (/status session.coverage), whose missed regions it counts.
 export function onStatus(status, situation = {}) {
@@ -79,7 +79,7 @@ function render(collecting, { stopReason, gone, fitted }) {
   const ready = $('live-ready');
   const stopped = !collecting && live;
   // While collecting with the device gone no turn is recorded: say so before any advice.
-  const away = collecting && gone ? `${gone}: replug it before turning further. ` : '';
+  const away = collecting && gone ? `${gone} before turning further. ` : '';
   if (!live) {
     ready.textContent = collecting ? `${away}Collecting: the first live fit comes after 50 samples.`
                                    : 'No live fit (it runs while collecting).';

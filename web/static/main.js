@@ -73,7 +73,7 @@ function render(status) {
   // be another fit's, so neither is read for it.
   const coverage = status.session ? status.session.coverage || null : null;
   const source = coverage && coverage.source ? coverage.source : 'estimate';
-  live.onStatus(status, { gone: sensor.gone, fitted, coverage });
+  live.onStatus(status, { gone: sensor.gone && `${sensor.gone}: ${sensor.act}`, fitted, coverage });
   result.onStatus(status);
   renderCoverage(coverage, source, status.session);
   const calibration = calibrationOf(source, status.session);
@@ -141,7 +141,11 @@ async function post(path, body, onOk = null) {
     const response = await api(path, { method: 'POST', body });
     if (!response.ok) {
       const text = await errorText(response);
-      showError(`${what}: ${text}`, text.split(':')[0], state);
+      const code = text.split(':')[0];
+      // Another client's session: the state it describes is the one the next status brings, so
+      // it stays until the operator acts, naming the session, lest it be taken for this page's.
+      if (code === 'ALREADY_COLLECTING') showError(`${what}: ${await whoCollects()} (${text})`, code);
+      else showError(`${what}: ${text}`, code, state);
       return;
     }
     clearError();
@@ -153,6 +157,21 @@ async function post(path, body, onOk = null) {
     busy = false;
     renderButtons(lastStatus, reachable, busy);
   }
+}
+
+// Which session collects now, from /status, for a refused Start.
+async function whoCollects() {
+  try {
+    const response = await api('/status');
+    const session = response.ok ? (await response.json()).session : null;
+    if (session && session.state === 'collecting') {
+      return `refused: another client started session ${session.id}${session.label ? ` (${session.label})` : ''}, ` +
+             'which is collecting now; this page started none';
+    }
+  } catch (_) {
+    // the daemon's own words follow
+  }
+  return 'refused: another client started a session, which is collecting now; this page started none';
 }
 
 // POST /start's body from the form: only what the operator filled in (web/API.md).

@@ -32,26 +32,49 @@ function renderUnitChoice(units) {
   if (select.options[0].text !== label) select.options[0].text = label;
 }
 
-// The device as the page speaks of it: connected ('true'), open but silent ('stale'), or not
-// connected ('false'), with the badge's words and, when it is gone, why in the daemon's words
-// (/status device.error). The badge, the guidance and the live fit read it from here.
+// A bridge that answers (heartbeats, protocol/FORMAT.md) while no sensor does, in the device
+// panel's words for the self-test's NO_SENSOR too.
+export const NO_SENSOR = { gone: 'The bridge answers but no sensor does', act: 'check the sensor\'s wiring' };
+
+// The device as the page speaks of it: connected ('true'), open but sending no samples ('stale':
+// `why` says which of silent, no sensor or every line refused), or not connected ('false'), with
+// the badge's words, and while no sample comes what the operator sees (`gone`, in the daemon's
+// words when /status device.error has them), what to do about it (`act`) and, short, why the
+// sensor's direction is not current (`short`). The badge, the guidance and the live fit read it
+// from here. `sensor` is read before `stale`: a bridge sending heartbeats is not silent, stale or not.
 export function deviceCondition(device) {
   const d = device || {};
   if (!d.connected) {
-    return { state: 'false', badge: `device disconnected${d.error ? `: ${d.error}` : ''}`,
-             gone: `The device is disconnected${d.error ? ` (${d.error})` : ''}` };
+    return { state: 'false', why: 'disconnected', badge: `device disconnected${d.error ? `: ${d.error}` : ''}`,
+             gone: `The device is disconnected${d.error ? ` (${d.error})` : ''}`, act: 'replug it',
+             short: 'the device is disconnected' };
+  }
+  if (d.sensor === 'none') {
+    return { state: 'stale', why: 'no-sensor', badge: `device ${d.path || '?'}: no sensor`, ...NO_SENSOR,
+             short: 'no sensor answers' };
+  }
+  // Connected with an error: lines come and are refused (another sketch's lines, the wrong
+  // --format, MotionCal's lines under --units counts), so replugging changes nothing.
+  if (d.error) {
+    return { state: 'stale', why: 'refused', badge: `device ${d.path || '?'}: lines refused`,
+             gone: `The device's lines are refused (${d.error})`,
+             act: 'check the sketch on the bridge and the --format and --units magcald reads it with',
+             short: 'its lines are refused' };
   }
   if (d.stale) {
-    return { state: 'stale', badge: `device stale (${d.path || '?'})`,
-             gone: `The device sends nothing${d.error ? ` (${d.error})` : ` (${d.path || '?'} is open, no frames come)`}` };
+    return { state: 'stale', why: 'silent', badge: `device stale (${d.path || '?'})`,
+             gone: `The device sends nothing (${d.path || '?'} is open, no frames come)`, act: 'replug it',
+             short: 'the device sends nothing' };
   }
-  return { state: 'true', badge: `device ${d.path || ''}${d.chip ? ` · ${d.chip}` : ''}`, gone: null };
+  return { state: 'true', why: '', badge: `device ${d.path || ''}${d.chip ? ` · ${d.chip}` : ''}`, gone: null,
+           act: null, short: null };
 }
 
 function renderDevice(device) {
   const el = $('device');
-  const { state, badge: text } = deviceCondition(device);
+  const { state, why, badge: text } = deviceCondition(device);
   el.dataset.connected = state;
+  el.dataset.why = why;
   if (el.textContent !== text) el.textContent = text;
   const age = device.last_frame_age_s;
   setText('frame-age', frameAge(age));
@@ -135,6 +158,7 @@ export function renderConnection(conn) {
   // What the daemon last said about the device may no longer be true.
   const device = $('device');
   device.dataset.connected = 'unknown';
+  device.dataset.why = '';
   device.textContent = 'device ?';
   setText('frame-age', '—');
   const since = `Daemon unreachable since ${clockTime(conn.since)}`;
