@@ -433,6 +433,11 @@ json DaemonService::status() {
   json store = store_.status_json();  // one snapshot: state and session.state agree
   const auto no_commands =
       device_routes_ ? device_routes_->commands_unavailable_reason() : std::nullopt;
+  json acceptance;
+  {
+    const std::lock_guard lock(acceptance_mutex_);
+    acceptance = report::acceptance_limits_json(acceptance_);
+  }
   return {
       {"state", std::move(store["state"])},
       {"version", MAGCAL_VERSION},
@@ -462,9 +467,12 @@ json DaemonService::status() {
       {"counters", counters},
       {"storage", std::move(store["storage"])},
       {"latest_result", std::move(store["latest_result"])},
+      {"fit_refusal", std::move(store["fit_refusal"])},
       // From the store's snapshot: session.coverage and live_fit.coverage are read together.
       {"live_fit", std::move(store["live_fit"])},
       {"auth_required", auth_required_},
+      // The config's limits a fit is judged by: the page holds "ready to stop" to coverage_min.
+      {"acceptance_limits", std::move(acceptance)},
   };
 }
 

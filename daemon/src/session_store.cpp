@@ -754,8 +754,15 @@ SessionState SessionStore::state() {
 
 json SessionStore::status_json() {
   std::lock_guard lock(mutex_);
+  // Why the newest session has no fit, when one was refused: the page says what it asks.
+  json refusal = nullptr;
+  if (!sessions_.empty() && sessions_.back()->refused_fit)
+    refusal = {{"session_id", sessions_.back()->id},
+               {"code", sessions_.back()->refused_fit->first},
+               {"message", sessions_.back()->refused_fit->second}};
   return {{"state", to_string(state_locked())},
           {"session", sessions_.empty() ? json(nullptr) : sessions_.back()->to_json()},
+          {"fit_refusal", std::move(refusal)},
           {"storage", storage_json_locked()},
           {"latest_result", latest_result_summary_locked()},
           {"live_fit", live_fit_}};
