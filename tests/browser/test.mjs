@@ -40,6 +40,9 @@
 // Part 12 (auto-stop at 60 %): the card, the map, the guidance and the history show the session's
 // one coverage, the figure it stopped on, as /status does; then the result's; an estimate is said
 // to be one.
+// Part 13 (station limits a good verdict fails): "ready to stop" waits for coverage_min; a fit
+// failing them names each failing check with its advice; Verify names the target field; a
+// refused Fit says what it asks.
 // Part 2 (--token-file): the page asks for the token once, then everything works, and a reload
 // of the tab does not ask again. Screenshots (1366×768 and 390×844) go to DIR.
 import { spawn } from 'node:child_process';
@@ -1899,12 +1902,111 @@ async function partToken(context) {
   await page.close();
 }
 
+// ------------------------------------------------------------------ part 13: station limits
+
+// A station's [acceptance] a good verdict does not meet (coverage_min 0.995, radius_std_max
+// 0.001): "ready to stop" waits for coverage_min, a fit failing them names each failing check
+// with its advice and never says its coverage passed; the Verify card names the calibration's
+// target field (48) and the residuals' part of it; a refused Fit says what it asks.
+async function partVerdicts(context) {
+  const conf = path.join(outDir, 'verdicts.conf');
+  fs.writeFileSync(conf, '[acceptance]\ncoverage_min = 0.995\nradius_std_max = 0.001\n');
+  const { base } = await startDaemon('verdicts', ['--config', conf], null, ',rate=160');
+  const page = await context.newPage();
+  const problems = watchPage(page, 'verdicts', false, '401|404|409|422');
+  await page.goto(`${base}/`);
+  await waitFor('the live stream', async () => (await data(page, 'body', 'connection')) === 'live');
+  check((await apiJson(base, '/status')).acceptance_limits.coverage_min === 0.995,
+        'verdicts: /status names the station\'s coverage_min');
+  const first = await apiPost(base, '/start', {}, { label: 'browser verdicts' });
+
+  // The daemon's live fit is ready to stop (every verdict check passes) below the station's 99.5 %.
+  let seen = {};
+  try {
+    await waitFor('a live fit ready by its verdict, short of coverage_min, on the page', async () => {
+      const live = (await apiJson(base, '/status')).live_fit;
+      if (!live || live.session_id !== first.id || !live.ready_to_stop || live.coverage.fraction >= 0.995) return false;
+      seen = { samples: live.samples, coverage: live.coverage.fraction, shown: await text(page, '#live-samples').catch(() => ''),
+               words: await text(page, '#live-ready'), state: await data(page, '#live-card', 'state'),
+               row: await data(page, '#live-checks tr[data-code="coverage_min"]', 'pass').catch(() => null) };
+      return seen.shown === String(live.samples);
+    }, 60000, 100);
+  } catch (_) {
+    // reported by the check below
+  }
+  check(seen.shown === String(seen.samples) && !/Ready to stop/.test(seen.words) && seen.state === 'not-ready' &&
+            seen.words.includes(`coverage ${Math.round(100 * seen.coverage)} % below the station's 99.5 %`) &&
+            seen.row === 'false',
+        `verdicts: a live fit whose verdict passes at coverage ${seen.coverage} is not "ready to stop" below the station's ` +
+            `coverage_min ("${seen.words}")`, JSON.stringify(seen));
+
+  await apiPost(base, '/stop', {}, {});
+  const fitted = await apiPost(base, '/fit', {}, { field: 48 });
+  const failing = fitted.acceptance.checks.filter((c) => !c.pass).map((c) => c.name);
+  check(fitted.quality.verdict === 'good' && failing.join() === 'radius_std_max,coverage_min',
+        `verdicts: the fit is good by its verdict and fails both station limits (${failing.join(', ')})`);
+  const { ACCEPTANCE_ADVICE } = await page.evaluate(() => import('/static/issue_advice.js').then((m) => ({ ...m })));
+  let guide = '';
+  let live = '';
+  try {
+    await waitFor('the guidance of the failing fit', async () => {
+      guide = await text(page, '#guide-text');
+      live = await text(page, '#live-ready');
+      return guide.includes('acceptance FAIL') && live.includes('acceptance FAIL');
+    }, 10000);
+  } catch (_) {
+    // reported by the checks below
+  }
+  const missed = 100 - fitted.coverage.regions_hit;
+  const coverageWords = ACCEPTANCE_ADVICE.coverage_min.replace('the regions', `the ${missed} regions`);
+  for (const [where, words] of [['guidance', guide], ['live card', live]]) {
+    check(words.includes(`coverage_min ${Number(fitted.coverage.fraction.toPrecision(4))}, limit 0.995`) &&
+              words.includes('radius_std_max ') && words.includes(ACCEPTANCE_ADVICE.radius_std_max) &&
+              words.includes(coverageWords) && !/coverage and quality passed/i.test(words),
+          `verdicts: the ${where} names each failing check with its advice, and no coverage passed ("${words}")`);
+  }
+  await checkAxe(page, 'a good fit failing the station\'s limits');
+
+  // Verify on a second session: the calibration's target field, the residuals as a part of it.
+  await apiPost(base, '/start', {}, { max_samples: 600 });
+  await waitFor('the second session to stop', async () => (await apiJson(base, '/status')).state === 'stopped', 30000);
+  await waitFor('the page to show it stopped', async () => (await text(page, '#state')) === 'stopped');
+  await page.click('#verify');
+  await waitFor('the verification', async () => !(await page.locator('#verify-result').isHidden()), 15000);
+  const card = (await text(page, '#verify-result')).replace(/\s+/g, ' ');
+  check(await text(page, '#verify-target') === '48.00' && !card.includes('(target 1)') &&
+            /residual rms ?[\d.]+ \(\d+(\.\d+)? % of the field\)/.test(card) &&
+            /residual p95 ?[\d.]+ \(\d+(\.\d+)? % of the field\)/.test(card),
+        `verdicts: the Verify card names the calibration's target field 48 and the residuals' part of it ("${card}")`);
+
+  // A refused Fit: the guidance and the live card say what the refusal asks, not "Fit".
+  await apiPost(base, '/start', {}, { max_samples: 5 });
+  await waitFor('the third session to stop', async () => (await apiJson(base, '/status')).state === 'stopped', 30000);
+  const refused = await fetch(`${base}/fit`, { method: 'POST', body: '{}' });
+  check(refused.status === 422 && (await refused.json()).error.code === 'TOO_FEW_SAMPLES', 'verdicts: a Fit of 5 samples is refused');
+  try {
+    await waitFor('the guidance of the refusal', async () => {
+      guide = await text(page, '#guide-text');
+      live = await text(page, '#live-ready');
+      return guide.includes('refused') && live.includes('refused');
+    }, 10000);
+  } catch (_) {
+    // reported by the check below
+  }
+  check([guide, live].every((words) => words.includes('its fit was refused (TOO_FEW_SAMPLES: got 5 samples') &&
+                                       words.includes('collects more samples') && !/Fit to calibrate it/.test(words)),
+        `verdicts: after a refused Fit the guidance and the live card ask for more samples ("${guide}")`, live);
+  check(problems.length === 0, 'verdicts: no page errors or requests leaving the rig', problems.join('; '));
+  await page.close();
+}
+
 // ------------------------------------------------------------------ main
 
 // Every part in the order run; `--parts restart,guidance` runs those only (ctest runs all).
 const PARTS = { open: partOpen, restart: partRestart, guidance: partGuidance, gone: partDeviceGone,
                 units: partUnits, history: partHistory, device: partDevice, reasons: partReasons,
-                prior: partPrior, streams: partStreams, coverage: partCoverage, token: partToken };
+                prior: partPrior, streams: partStreams, coverage: partCoverage, verdicts: partVerdicts,
+                token: partToken };
 const partsIndex = process.argv.indexOf('--parts');
 const chosen = partsIndex < 0 ? Object.keys(PARTS) : process.argv[partsIndex + 1].split(',');
 

@@ -1091,6 +1091,31 @@ TEST(FitNames, ThePageHasAdviceForEveryIssueCode) {
   EXPECT_EQ(page_codes, fit_codes);
 }
 
+// The page has advice for every acceptance check a result can fail (issue_advice.js
+// ACCEPTANCE_ADVICE): a key for each of report's checks and field_mismatch, and none other.
+TEST(FitNames, ThePageHasAdviceForEveryAcceptanceCheck) {
+  const std::string page = read_text(MAGCAL_PAGE_ISSUE_ADVICE);
+  const std::string open = "export const ACCEPTANCE_ADVICE = {\n";
+  const auto begin = page.find(open);
+  ASSERT_NE(begin, std::string::npos)
+      << "no ACCEPTANCE_ADVICE table in " << MAGCAL_PAGE_ISSUE_ADVICE;
+  const auto end = page.find("\n};", begin);
+  ASSERT_NE(end, std::string::npos);
+  std::istringstream table(page.substr(begin + open.size(), end - begin - open.size()));
+  const std::regex entry(R"(^  ([a-z_]+): ('([^'\\]|\\.)+'|null),$)");
+  std::set<std::string> page_names;
+  for (std::string line; std::getline(table, line);) {
+    std::smatch match;
+    ASSERT_TRUE(std::regex_match(line, match, entry)) << "not one entry a line: " << line;
+    EXPECT_TRUE(page_names.insert(match[1].str()).second) << match[1] << " twice";
+  }
+  std::set<std::string> checks;
+  for (const std::string& name : magcal::report::acceptance_check_names()) checks.insert(name);
+  checks.insert("field_mismatch");  // fails a verification whatever the limits
+  EXPECT_GT(checks.size(), 10u);
+  EXPECT_EQ(page_names, checks);
+}
+
 TEST(StateDir, ASessionDirWithNeitherSessionJsonNorSamplesIsSkippedSayingSo) {
   // What a crash leaves of a session whose session.json never reached the disk: its directory,
   // perhaps a verification. The others load; the counter stays above its id.

@@ -4,7 +4,7 @@
 // fixed arrow beside it) and, on the map, a marker of the current direction. Directions are those of the coverage shown (the fit's
 // calibrated K (m − b) when there is one), in the sensor's axes.
 import { acceptanceState } from './acceptance.js';
-import { ISSUE_ADVICE, issueAdvice } from './issue_advice.js';
+import { ACCEPTANCE_ADVICE, ISSUE_ADVICE, acceptanceAdvice, issueAdvice, refusalAdvice } from './issue_advice.js';
 import { $, setText } from './format.js';
 import { prepare } from './canvas.js';
 
@@ -58,16 +58,23 @@ export function afterFit(result, coverage = result && result.coverage) {
   const codes = (quality.issues || []).map((issue) => String(issue.code));
   const issues = codes.map((code) => code.toLowerCase().replaceAll('_', ' '));
   const acceptance = acceptanceState(result && result.acceptance);
+  const failing = acceptance === 'fail' ? result.acceptance.checks.filter((check) => !check.pass) : [];
   const missing = coverage ? (coverage.regions_total || 0) - (coverage.regions_hit || 0) : 0;
   const what = `verdict ${verdict}${issues.length ? ` (${issues.join(', ')})` : ''}` +
-               `${acceptance ? `, acceptance ${acceptance === 'fail' ? 'FAIL' : 'pass'}` : ''}`;
+               `${acceptance ? `, acceptance ${acceptance === 'fail' ? 'FAIL' : 'pass'}` : ''}` +
+               `${failing.length ? ` (${failing.map(failedCheck).join('; ')})` : ''}`;
   if (codes.includes('PRIOR_MISMATCH')) {
     const prior = result.prior && result.prior.session_id ? ` of session ${result.prior.session_id}` : '';
     return { what, next: `Do not use it: the prior's K${prior} no longer fits these samples (the soft iron ` +
                          `changed); ${issueAdvice('PRIOR_MISMATCH')}.` };
   }
-  const steps = [...new Set(codes.map(issueAdvice).filter(Boolean))]
-      .map((advice) => (advice === ISSUE_ADVICE.LOW_COVERAGE && missing > 0
+  // The verdict's issues first, then what the station's failing checks ask; low coverage and
+  // coverage_min both count the regions missed.
+  const counted = [ISSUE_ADVICE.LOW_COVERAGE, ACCEPTANCE_ADVICE.coverage_min];
+  const steps = [...new Set([...codes.map(issueAdvice), ...failing.map((check) => acceptanceAdvice(check.name))]
+                                .filter(Boolean))]
+      .filter((advice) => advice !== ISSUE_ADVICE.LOW_COVERAGE || !failing.some((c) => c.name === 'coverage_min'))
+      .map((advice) => (counted.includes(advice) && missing > 0
         ? advice.replace('the regions', `the ${missing} regions`) : advice));
   const again = `start a new session${steps.length ? ` and in it ${steps.join('; ')}` : ''}, then Fit again`;
   let next;
@@ -81,13 +88,28 @@ export function afterFit(result, coverage = result && result.coverage) {
   return { what, next };
 }
 
+// What a refused fit of the stopped session says and asks, in the guidance's and the live card's
+// words (refusal: /status fit_refusal, of this session).
+export function afterRefusal(refusal) {
+  const advice = refusalAdvice(refusal.code);
+  const then = refusal.code === 'INVALID_OPTION' ? '' : ', then Fit again';
+  return `its fit was refused (${refusal.code}: ${refusal.message}): ${advice}${then}.`;
+}
+
+// A failing acceptance check as the guidance names it: "coverage_min 0.88, limit 0.995".
+function failedCheck(check) {
+  const show = (v) => (typeof v === 'number' ? String(Number(v.toPrecision(4))) : 'none');
+  return `${check.name} ${show(check.value)}, limit ${show(check.limit)}${check.reason ? `: ${check.reason}` : ''}`;
+}
+
 // Renders the guidance. coverage: the one the map shows; current: unit direction of the latest
 // sample while it is the sensor's now (or null); state: the daemon's (idle, collecting, stopped); device: deviceCondition()
 // of /status device; fitted: the stopped session's own result, or null. A pose is asked for only
 // while collecting with the device sending: after a stop no turn adds samples, so what is left is
 // to fit (or, once fitted, what its verdict says); with the device gone no turn is recorded, and
-// the direction last seen is not the sensor's now.
-export function renderGuide({ coverage, current, state, device, fitted }) {
+// the direction last seen is not the sensor's now. refusal: /status fit_refusal when it is of
+// the session shown (its fit was refused: Fit again would be refused too).
+export function renderGuide({ coverage, current, state, device, fitted, refusal }) {
   const guide = $('guide');
   let want = wantedDirection(coverage ? coverage.hit : null);
   const gone = device && device.gone;
@@ -108,6 +130,8 @@ export function renderGuide({ coverage, current, state, device, fitted }) {
     if (fitted) {
       const { what, next } = afterFit(fitted.result, coverage);
       setText('guide-text', `Session fitted: ${what}. ${next}${replug}`);
+    } else if (refusal) {
+      setText('guide-text', `Session stopped, and ${afterRefusal(refusal)}${replug}`);
     } else {
       const seen = want.done ? 'every region of the sphere seen' : `${want.missing} regions of the sphere not seen`;
       setText('guide-text', `Session stopped (${seen}): Fit to calibrate it, or Start a new session` +

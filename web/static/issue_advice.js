@@ -1,5 +1,6 @@
-// What to do about each issue a fit's quality lists, in an operator's words: the guidance and the
-// live card say what a verdict asks through this table.
+// What to do about each issue a fit's quality lists, and about each failing check of the
+// station's acceptance limits, in an operator's words: the guidance and the live card say what a
+// verdict and an acceptance FAIL ask through these tables.
 
 // By the issue's "code", the fit's spellings (to_string(IssueCode), fit/README.md "Verdict";
 // daemon_unit_test checks this table has exactly those keys). Each says what the next session
@@ -21,4 +22,41 @@ export const ISSUE_ADVICE = {
 // The advice for an issue code, or null (none, or a code this page does not know).
 export function issueAdvice(code) {
   return Object.hasOwn(ISSUE_ADVICE, code) ? ISSUE_ADVICE[code] : null;
+}
+
+// By the acceptance check's "name" (report/src/acceptance.cpp's table, README.md "Rig
+// integration", and field_mismatch, which fails a verification whatever the limits;
+// daemon_unit_test checks this table has exactly those keys). Each says what the next session
+// (or Fit) must do differently for the check to pass, null where the verdict's own issues say it.
+// One line each: that test reads the keys from here.
+export const ACCEPTANCE_ADVICE = {
+  radius_std_max: 'keep it away from moving metal, motors and wires carrying current, and turn it smoothly: the calibrated radius scatters more than the station allows',
+  center_max: 'turn it through the whole sphere, not one side of it, so the offset b is pinned down',
+  residual_rms_max: 'calibrate this unit again: the calibration no longer fits its samples (its hard or soft iron changed)',
+  radius_min: 'check that Fit\'s target field and units are the ones the station expects',
+  radius_max: 'check that Fit\'s target field and units are the ones the station expects',
+  coverage_min: 'turn the device through the regions it missed, until the coverage reaches the station\'s limit',
+  b_stddev_max: 'collect for longer, through more of the sphere, so the offset b is known more closely',
+  field_ut_min: 'check Fit\'s units and keep magnets and steel away: the field the samples show is below the station\'s range',
+  field_ut_max: 'check Fit\'s units and keep magnets and steel away: the field the samples show is above the station\'s range',
+  verdicts: null,
+  field_mismatch: 'verify with samples in the calibration\'s unit: these look like another unit\'s',
+};
+
+// The advice for a failing acceptance check, or null (none, or a check this page does not know).
+export function acceptanceAdvice(name) {
+  return Object.hasOwn(ACCEPTANCE_ADVICE, name) ? ACCEPTANCE_ADVICE[name] : null;
+}
+
+// What a refused fit (POST /fit's 422, /status fit_refusal) asks of the next session, by the
+// refusal's code (fit/src/codes.cpp); a code not here asks for a new session turned through the
+// whole sphere, the refusal's message saying why.
+export const REFUSAL_ADVICE = {
+  TOO_FEW_SAMPLES: 'start a new session that collects more samples (a larger max samples or a longer duration)',
+  INVALID_OPTION: 'change Fit\'s options as the refusal says, then Fit again: the samples are kept',
+};
+
+export function refusalAdvice(code) {
+  return Object.hasOwn(REFUSAL_ADVICE, code) ? REFUSAL_ADVICE[code]
+    : 'start a new session and turn the device smoothly through the whole sphere';
 }

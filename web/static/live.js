@@ -5,11 +5,14 @@
 // Shown only for the session on screen; its K, b calibrate the plotted cloud until a fit of
 // this session's own replaces it (result.js decides which calibration the plots use).
 import { $, escapeHtml, fmt, fmtPm, fromMicrotesla, setText, unitName } from './format.js';
-import { afterFit } from './guide.js';
+import { afterFit, afterRefusal } from './guide.js';
 import { stopReasonWords } from './stop_reasons.js';
 
 let live = null;  // the status's live_fit when it belongs to the session shown
 let coverage = null;  // the session's (/status session.coverage)
+// The station's coverage_min (/status acceptance_limits), or null: the verdict's checks can all
+// pass below it, so "ready to stop" waits for it too, and a fit below it fails acceptance.
+let coverageMin = null;
 
 // The live fit of `session` (its id), or null.
 export const liveFit = () => live;
@@ -45,6 +48,8 @@ function checkName(code) {
 // the session's coverage (/status session.coverage), whose missed regions it counts.
 export function onStatus(status, situation = {}) {
   earthUt = status.earth_field_ut || null;
+  const limits = status.acceptance_limits || {};
+  coverageMin = typeof limits.coverage_min === 'number' ? limits.coverage_min : null;
   const session = status.session;
   const fit = status.live_fit;
   live = fit && session && fit.session_id === session.id ? fit : null;
@@ -52,22 +57,35 @@ export function onStatus(status, situation = {}) {
   const collecting = status.state === 'collecting';
   const gone = situation.gone || null;
   const fitted = situation.fitted || null;
+  // A refused fit of this session: Fit again asks for the same refusal.
+  const refusal = status.fit_refusal && session && status.fit_refusal.session_id === session.id && !fitted
+    ? status.fit_refusal : null;
   coverage = situation.coverage || null;
   // After a stop the live fit is the session's last one: nothing is "ready to stop" any more.
   const stopped = Boolean(live) && !collecting;
-  card.dataset.state = !live ? 'none' : stopped ? 'stopped' : live.ready_to_stop ? 'ready' : 'not-ready';
+  card.dataset.state = !live ? 'none' : stopped ? 'stopped' : readyToStop() ? 'ready' : 'not-ready';
   card.dataset.device = gone ? 'gone' : '';
-  const key = `${live ? `${live.session_id} ${live.samples}` : 'none'} ${collecting} ${gone} ${fitted ? fitted.seq : ''} ${coverage ? coverage.regions_hit : ''}`;
+  const key = `${live ? `${live.session_id} ${live.samples}` : 'none'} ${collecting} ${gone} ${fitted ? fitted.seq : ''} ${refusal ? refusal.code : ''} ${coverage ? coverage.regions_hit : ''} ${coverageMin}`;
   if (card.dataset.key === key) return;
   card.dataset.key = key;
   setText('live-title', stopped ? 'Last live fit of the stopped session' : 'Live fit');
-  render(collecting, { stopReason: stopped ? session.stop_reason : null, gone, fitted });
+  render(collecting, { stopReason: stopped ? session.stop_reason : null, gone, fitted, refusal });
 }
+
+// Whether the live fit reaches the station's coverage_min (true when it sets none).
+const coverageMet = () => coverageMin === null || (live.coverage && live.coverage.fraction >= coverageMin);
+// Ready to stop: the verdict's checks pass (the daemon's ready_to_stop) and so does coverage_min.
+const readyToStop = () => Boolean(live) && !live.refusal && live.ready_to_stop && coverageMet();
+const percent = (v) => `${(100 * v).toFixed(Number.isInteger(100 * v) ? 0 : 1)} %`;
+// "coverage 88 % below the station's 99.5 %" when the live fit is short of coverage_min, else ''.
+const coverageShort = () => (coverageMet() ? ''
+  : `coverage ${percent(live.coverage.fraction)} below the station's ${percent(coverageMin)}`);
 
 // What to do once the session stopped (stopReason: the session's, may be null; fitted: its own
 // result, whose verdict then says what to do).
-function afterStop(stopReason, fitted) {
+function afterStop(stopReason, fitted, refusal) {
   const why = stopReason ? `: ${stopReasonWords(stopReason)}` : '';
+  if (refusal) return `Session stopped${why}, and ${afterRefusal(refusal)} This was its last live fit.`;
   if (fitted) {
     const { what, next } = afterFit(fitted.result, coverage || undefined);
     return `Session stopped${why}, then fitted: ${what}. This was its last live fit. ${next}`;
@@ -75,36 +93,43 @@ function afterStop(stopReason, fitted) {
   return `Session stopped${why}. This was its last live fit: Fit to calibrate it, or Start a new session.`;
 }
 
-function render(collecting, { stopReason, gone, fitted }) {
+function render(collecting, { stopReason, gone, fitted, refusal }) {
   const ready = $('live-ready');
   const stopped = !collecting && live;
   // While collecting with the device gone no turn is recorded: say so before any advice.
   const away = collecting && gone ? `${gone}: replug it before turning further. ` : '';
   if (!live) {
     ready.textContent = collecting ? `${away}Collecting: the first live fit comes after 50 samples.`
-                                   : 'No live fit (it runs while collecting).';
+      : refusal ? `No live fit (it runs while collecting). The session's ${afterRefusal(refusal)}`
+      : 'No live fit (it runs while collecting).';
     $('live-facts').innerHTML = '';
     $('live-checks').innerHTML = '';
     return;
   }
   if (live.refusal) {
-    ready.textContent = stopped ? `${afterStop(stopReason, fitted)} It fitted nothing (${live.refusal.message}).`
+    ready.textContent = stopped ? `${afterStop(stopReason, fitted, refusal)} It fitted nothing (${live.refusal.message}).`
                                 : `${away || 'Keep turning: '}no fit yet (${live.refusal.message}).`;
     $('live-facts').innerHTML = '';
     $('live-checks').innerHTML = '';
     return;
   }
   const failing = live.quality.checks.filter((c) => !c.pass).map((c) => checkName(c.code));
+  if (coverageShort()) failing.push(coverageShort());
+  // The fit of the stopped session is judged again by the station: its own coverage_min counts.
+  const fittedShort = fitted && fitted.result && fitted.result.acceptance &&
+                      (fitted.result.acceptance.checks || []).some((c) => c.name === 'coverage_min' && !c.pass);
+  const allPass = readyToStop() && !fittedShort;
   if (stopped) {
-    ready.textContent = `${afterStop(stopReason, fitted)} ${live.ready_to_stop ? 'Its coverage and quality passed.'
-                                                                               : `Not there: ${failing.join(', ') || 'not all checks pass'}.`}`;
+    ready.textContent = `${afterStop(stopReason, fitted, refusal)} ${allPass ? 'Its coverage and quality passed.'
+      : live.ready_to_stop && fittedShort && !coverageShort() ? 'Its quality passed; its fit\'s coverage did not reach the station\'s limit.'
+      : `Not there: ${failing.join(', ') || 'not all checks pass'}.`}`;
   } else if (away) {
     // What was collected is kept: Stop and Fit need no device.
-    ready.textContent = live.ready_to_stop ? `${away}What came before passes coverage and quality: Stop, then Fit.`
-                                           : `${away}Not there yet: ${failing.join(', ') || 'not all checks pass'}.`;
+    ready.textContent = readyToStop() ? `${away}What came before passes coverage and quality: Stop, then Fit.`
+                                : `${away}Not there yet: ${failing.join(', ') || 'not all checks pass'}.`;
   } else {
-    ready.textContent = live.ready_to_stop ? 'Ready to stop: coverage and quality pass — press Stop, then Fit.'
-                                           : `Keep turning: ${failing.join(', ') || 'not all checks pass'} not there yet.`;
+    ready.textContent = readyToStop() ? 'Ready to stop: coverage and quality pass — press Stop, then Fit.'
+                                : `Keep turning: ${failing.join(', ') || 'not all checks pass'} not there yet.`;
   }
   const unit = unitName(live.units);
   const u = unit ? ` ${escapeHtml(unit)}` : '';
@@ -124,5 +149,9 @@ function render(collecting, { stopReason, gone, fitted }) {
         const limit = `${check.smaller_is_worse ? '≥' : '≤'} ${show(check.marginal)}`;
         return `<tr data-code="${escapeHtml(check.code)}" data-pass="${check.pass}"><td>${escapeHtml(name)}</td>` +
                `<td>${show(check.value)}</td><td>${limit}</td><td>${check.pass ? '✓ pass' : stopped ? '✗ fail' : '✗ not yet'}</td></tr>`;
-      }).join('');
+      }).join('') +
+      (coverageMin === null ? ''
+        : `<tr data-code="coverage_min" data-pass="${coverageMet()}"><td>coverage (station's coverage_min)</td>` +
+          `<td>${percent(live.coverage.fraction)}</td><td>≥ ${percent(coverageMin)}</td>` +
+          `<td>${coverageMet() ? '✓ pass' : stopped ? '✗ fail' : '✗ not yet'}</td></tr>`);
 }

@@ -81,7 +81,9 @@ function render(status) {
   // gone, or with no session collecting (no sample is fetched then, /status has none), it is not.
   const current = sensor.gone || status.state !== 'collecting' ? null : currentDirection(status, calibration);
   setMarker(current);
-  renderGuide({ coverage, current, state: status.state, device: sensor, fitted });
+  const refused = status.fit_refusal && status.session && status.fit_refusal.session_id === status.session.id;
+  renderGuide({ coverage, current, state: status.state, device: sensor, fitted,
+                refusal: refused && !fitted ? status.fit_refusal : null });
   renderButtons(status, reachable, busy);
   reviewError(status.state, reconnectedPending);
   reconnectedPending = false;
