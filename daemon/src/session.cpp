@@ -116,7 +116,7 @@ std::size_t Session::samples_of_its_chip(std::span<const protocol::Sample> batch
   const std::optional<protocol::Chip> own = protocol::parse_chip(chip);
   for (std::size_t i = 0; i < batch.size(); ++i) {
     const std::optional<protocol::Chip>& named = batch[i].chip;
-    if (named ? named != own : chip_named_by_samples) return i;
+    if (named.has_value() != chip_named_by_samples || (named && named != own)) return i;
   }
   return batch.size();
 }

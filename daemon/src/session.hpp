@@ -153,9 +153,10 @@ class Session {
   bool adopt_chip(std::span<const protocol::Sample> batch);
   // How many of `batch`'s first samples are of the session's chip; the rest must not be added.
   // Not of it: a frame naming another chip (another bridge at the same path, or this one
-  // re-identified), and a text line in a session whose frames named their chip (its chip is
-  // unknown). A session of text lines takes frames of its --chip or default chip, which confirm
-  // it, but not of another: that would give its earlier samples a chip nobody saw.
+  // re-identified), a text line in a session whose frames named their chip (its chip is
+  // unknown), and a frame in a session of text lines, even one naming its --chip or default
+  // chip: a binary bridge plugged in where a sketch printed lines is another device, whose
+  // chip the lines never said.
   std::size_t samples_of_its_chip(std::span<const protocol::Sample> batch) const;
   // Every ~0.5 s while collecting: the duration and coverage limits and the coverage.
   // Returns why the session must stop now (duration or coverage), if it must.

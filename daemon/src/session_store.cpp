@@ -320,9 +320,11 @@ void SessionStore::add_samples_locked(Stored& s, const std::vector<protocol::Sam
   } else if (of_its_chip < samples.size()) {
     // Another bridge at the same path, or this one re-identified: exports take one chip's axes.
     const auto& other = samples[of_its_chip].chip;
+    const std::string ours =
+        s.chip_named_by_samples ? " of " + s.chip : " text lines, which name no chip";
     log::error("session " + s.id + ": samples of " +
                (other ? protocol::to_string(*other) : "an unnamed chip (text lines)") +
-               " arrived after " + std::to_string(s.sample_count) + " of " + s.chip +
+               " arrived after " + std::to_string(s.sample_count) + ours +
                "; stopped so they are not mixed");
     stop_locked(s, StopReason::chip_changed);
   }

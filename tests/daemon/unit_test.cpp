@@ -1435,7 +1435,7 @@ TEST(SessionStore, SamplesOfAnotherChipStopTheSessionUnmixed) {
 
 // The first samples fix the chip, whoever named it at the start (nothing is of the start's chip
 // yet); later samples must be of it. A text line names no chip: it does not fit a session whose
-// frames named theirs, and a session of text lines takes frames of its configured chip only.
+// frames named theirs, and a session of text lines takes no frame, even of its configured chip.
 TEST(SessionStore, TheFirstSamplesFixTheChipAndLaterOnesMustBeOfIt) {
   using magcal::protocol::Chip;
   const TempDir dir("magcald-chip-first");
@@ -1463,17 +1463,17 @@ TEST(SessionStore, TheFirstSamplesFixTheChipAndLaterOnesMustBeOfIt) {
   configured.chip_source = magcal::ChipSource::configured;
   ASSERT_TRUE(store.start(configured));
   store.add_samples(of_chip(std::nullopt, 40), magcal::Unit::microtesla, now());
-  store.add_samples(of_chip(Chip::hmc5883l, 40), magcal::Unit::microtesla, now());
   store.add_samples(of_chip(std::nullopt, 40), magcal::Unit::microtesla, now());
+  auto batch = of_chip(std::nullopt, 10);  // a bridge of its chip plugged in mid-read
+  const auto frames = of_chip(Chip::hmc5883l, 40);
+  batch.insert(batch.end(), frames.begin(), frames.end());
+  store.add_samples(batch, magcal::Unit::microtesla, now());
   session = store.current_session_json();
-  EXPECT_EQ(session["state"], "collecting") << "frames of its chip confirm it";
-  EXPECT_EQ(session["chip_source"], "configured") << "its text lines named nothing";
-  store.add_samples(of_chip(Chip::qmc5883l, 40), magcal::Unit::microtesla, now());
-  session = store.current_session_json();
-  EXPECT_EQ(session["stop_reason"], "chip_changed");
-  EXPECT_EQ(session["samples"], 120);
+  EXPECT_EQ(session["stop_reason"], "chip_changed") << "its lines never said the frames' chip";
+  EXPECT_EQ(session["samples"], 90);
   EXPECT_EQ(session["chip"], "hmc5883l");
-  EXPECT_EQ(csv_rows(dir.path(), session), 120u);
+  EXPECT_EQ(session["chip_source"], "configured") << "its text lines named nothing";
+  EXPECT_EQ(csv_rows(dir.path(), session), 90u);
 }
 
 // Once a fit's coverage is the session's, the session shows that figure as it is — later

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <map>
 #include <memory>
+#include <sstream>
 #include <string>
 #include <utility>
 #include <vector>
@@ -1134,4 +1135,55 @@ TEST(DaemonUnits, AnotherChipPluggedInMidSessionStopsItWithItsOwnSamplesOnly) {
   const auto stored = daemon.get("/sessions/" + id + "/samples");
   ASSERT_EQ(stored.status, 200) << stored.body.substr(0, 200);
   EXPECT_EQ(stored.body, hmc_samples.body);
+}
+
+// A MotionCal sketch unplugged and a binary HMC5883L bridge plugged in at the same path, in the
+// same unit: the lines named no chip, so the session of them (chip hmc5883l by default) stops at
+// the first frame, as the reverse swap stops at the first line, with the lines only.
+TEST(DaemonUnits, ABinaryBridgeAfterAMotionCalSketchStopsTheSessionWithTheLinesOnly) {
+  LinkedTty tty("magcal-text-then-binary");
+  DaemonProcess daemon(daemon_config(tty));
+  start_healthy(daemon);
+  ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 10s)) << daemon.log_text();
+  const auto first = daemon.post("/start");
+  ASSERT_EQ(first.status, 201) << first.body;
+  const std::string id = first.json()["id"];
+  tty.pty().write(raw_lines(100));
+  ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 100; }, 10s));
+  EXPECT_EQ(daemon.status()["session"]["chip_source"], "default");
+
+  ASSERT_NO_FATAL_FAILURE(swap(tty, daemon));
+  magcal::sim::SimOptions hmc;
+  hmc.seed = 7;
+  hmc.rate_hz = 0;
+  Bridge bridge(hmc);
+  bridge.send(tty.pty(), 100);
+  ASSERT_TRUE(wait_until([&] { return daemon.status()["session"]["state"] == "stopped"; }, 10s))
+      << daemon.log_text();
+  const json session = daemon.get("/sessions/" + id).json();
+  EXPECT_EQ(session["stop_reason"], "chip_changed") << session.dump();
+  EXPECT_EQ(session["samples"], 100) << "no frame among the MotionCal lines";
+  EXPECT_EQ(session["chip_source"], "default");
+  EXPECT_NE(daemon.log_text().find("samples of hmc5883l arrived after 100 text lines, which name "
+                                   "no chip; stopped so they are not mixed"),
+            std::string::npos)
+      << daemon.log_text();
+  // Every row the lines' own x, 10.0..10.6 uT; a frame's would be on the simulator's 48 uT.
+  std::istringstream rows(daemon.get("/sessions/" + id + "/samples").body);
+  std::string row;
+  int lines = 0;
+  while (std::getline(rows, row)) {
+    if (row.empty() || row[0] == '#' || row[0] == 'x') continue;
+    const double x = std::stod(row);
+    EXPECT_TRUE(x >= 10.0 && x <= 10.6) << row;
+    ++lines;
+  }
+  EXPECT_EQ(lines, 100);
+
+  const auto second = daemon.post("/start");
+  ASSERT_EQ(second.status, 201) << second.body;
+  bridge.send(tty.pty(), 50);
+  ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 50; }, 10s));
+  EXPECT_EQ(daemon.status()["session"]["chip_source"], "device");
+  EXPECT_EQ(daemon.status()["session"]["state"], "collecting");
 }
