@@ -613,8 +613,12 @@ void DeviceReader::track_gain(const std::vector<protocol::Sample>& samples) {
       if (figures.collecting) change.session_samples = figures.session_samples + i;
       change.from = *last_gain_;
       change.to = *sample.gain_code;
+      // Counts are the frames' own: nothing converts them, and SessionStore stops a session.
+      const bool counts = config_.units == protocol::Units::counts;
       log::info("device " + config_.display_path + ": gain code " + std::to_string(change.from) +
-                " -> " + std::to_string(change.to) + " (samples converted by their own gain)");
+                " -> " + std::to_string(change.to) +
+                (counts ? " (counts are not converted: a session collecting stops, gain_changed)"
+                        : " (samples converted by their own gain)"));
       std::lock_guard lock(status_mutex_);
       if (gain_changes_.size() == kMaxGainChanges) gain_changes_.erase(gain_changes_.begin());
       gain_changes_.push_back(change);

@@ -101,7 +101,8 @@ struct CommandResult {
 };
 
 // A change of the frames' gain code while connected (a bridge reset, another tool, /device/config):
-// samples are converted by each frame's own gain, and the change is recorded.
+// samples are converted by each frame's own gain (in counts a collecting session stops
+// instead: SessionStore), and the change is recorded.
 struct GainChange {
   std::string at_utc;
   // The collecting session's sample count when the first frame at the new gain came; nullopt

@@ -131,8 +131,8 @@ const std::vector<DaemonOption>& option_table() {
        same_as<&Options::chip>},
       {{{"units", "U", "uT",
          cli::lasting_text("unit samples are stored and fitted in: one of " + unit_names() +
-                           " (binary frames are converted by their own gain; MotionCal lines "
-                           "are 0.1 uT, never counts)")},
+                           " (binary frames are converted by their own gain, in counts a gain "
+                           "change stops the session; MotionCal lines are 0.1 uT, never counts)")},
         [](Options& o, const std::string& v) { o.units = unit_value(v); }},
        OnReload::restart,
        same_as<&Options::units>},

@@ -6,6 +6,7 @@
 #include <type_traits>
 
 #include "magcal/fit/fit.hpp"
+#include "magcal/units.hpp"
 #include "utc_time.hpp"
 
 namespace magcal::daemon {
@@ -118,6 +119,17 @@ std::size_t Session::samples_of_its_chip(std::span<const protocol::Sample> batch
     const std::optional<protocol::Chip>& named = batch[i].chip;
     if (named.has_value() != chip_named_by_samples || (named && named != own)) return i;
   }
+  return batch.size();
+}
+
+void Session::adopt_gain(std::span<const protocol::Sample> batch) {
+  if (sample_count == 0 && !batch.empty()) gain_code = batch.front().gain_code;
+}
+
+std::size_t Session::samples_of_its_gain(std::span<const protocol::Sample> batch) const {
+  if (units != to_string(Unit::counts) || !gain_code) return batch.size();
+  for (std::size_t i = 0; i < batch.size(); ++i)
+    if (batch[i].gain_code && batch[i].gain_code != gain_code) return i;
   return batch.size();
 }
 

@@ -32,6 +32,7 @@ enum class StopReason {
   daemon_restart,  // it was collecting when magcald died; recovered at the next start
   units_changed,   // samples of another unit came (another device at the same path)
   chip_changed,    // samples of another chip came (another device at the same path)
+  gain_changed,    // frames at another gain came in a session in counts
 };
 
 // The spellings of session.json and the API; web/API.md lists them (daemon_unit_test checks).
@@ -43,6 +44,7 @@ inline constexpr EnumName<StopReason> kStopReasonNames[] = {
     {StopReason::daemon_restart, "daemon_restart"},
     {StopReason::units_changed, "units_changed"},
     {StopReason::chip_changed, "chip_changed"},
+    {StopReason::gain_changed, "gain_changed"},
 };
 
 inline const char* to_string(StopReason reason) {
@@ -158,6 +160,14 @@ class Session {
   // chip: a binary bridge plugged in where a sketch printed lines is another device, whose
   // chip the lines never said.
   std::size_t samples_of_its_chip(std::span<const protocol::Sample> batch) const;
+  // One session in counts, one gain: a count is a field only at its gain, so counts of two
+  // gains lie on no one ellipsoid (other units convert each frame by its own gain). The first
+  // frame's gain code is the session's; text lines carry none.
+  void adopt_gain(std::span<const protocol::Sample> batch);
+  // How many of `batch`'s first samples may join the session by their gain: all but in
+  // counts, where a frame at another gain code than the session's (a replugged bridge back at
+  // its default range, /device/config) and the rest must not be added.
+  std::size_t samples_of_its_gain(std::span<const protocol::Sample> batch) const;
   // Every ~0.5 s while collecting: the duration and coverage limits and the coverage.
   // Returns why the session must stop now (duration or coverage), if it must.
   std::optional<StopReason> tick(Clock::time_point now);
@@ -210,6 +220,8 @@ class Session {
   // The session's samples name their chip (binary frames), as its first did. In memory only: a
   // session read back from disk never collects again.
   bool chip_named_by_samples = false;
+  // The gain code of the session's first frame (samples_of_its_gain). In memory only, as above.
+  std::optional<std::uint8_t> gain_code;
 
   std::uint64_t sample_count = 0;  // authoritative (old sessions release their samples)
   // Set when magcald gave up writing samples.csv; nullopt while every sample reached it or may

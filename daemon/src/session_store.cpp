@@ -305,10 +305,13 @@ void SessionStore::add_samples_locked(Stored& s, const std::vector<protocol::Sam
                 " at its start)");
     changed_locked(s);
   }
+  s.adopt_gain(samples);
   const std::size_t of_its_chip = s.samples_of_its_chip(samples);
+  const std::size_t of_its_gain = s.samples_of_its_gain(samples);
+  const std::size_t taken = std::min(of_its_chip, of_its_gain);
   const bool first_samples = s.sample_count == 0;
   const auto stop_reason =
-      s.add(std::span(samples).first(of_its_chip), now, [&](const Eigen::Vector3d& value) {
+      s.add(std::span(samples).first(taken), now, [&](const Eigen::Vector3d& value) {
         storage::append_sample_line(s.pending, value);
         ++samples_total_;
       });
@@ -317,9 +320,16 @@ void SessionStore::add_samples_locked(Stored& s, const std::vector<protocol::Sam
   if (first_samples && s.sample_count > 0) changed_locked(s);
   if (stop_reason) {
     stop_locked(s, *stop_reason);
-  } else if (of_its_chip < samples.size()) {
+  } else if (of_its_gain < of_its_chip) {
+    // Counts of two gains are two scales: one fit of both would be wrong, and silently so.
+    log::error("session " + s.id + ": frames at gain code " +
+               std::to_string(*samples[taken].gain_code) + " arrived after " +
+               std::to_string(s.sample_count) + " in counts at gain code " +
+               std::to_string(*s.gain_code) + "; stopped so they are not mixed");
+    stop_locked(s, StopReason::gain_changed);
+  } else if (taken < samples.size()) {
     // Another bridge at the same path, or this one re-identified: exports take one chip's axes.
-    const auto& other = samples[of_its_chip].chip;
+    const auto& other = samples[taken].chip;
     const std::string ours =
         s.chip_named_by_samples ? " of " + s.chip : " text lines, which name no chip";
     log::error("session " + s.id + ": samples of " +

@@ -1476,6 +1476,46 @@ TEST(SessionStore, TheFirstSamplesFixTheChipAndLaterOnesMustBeOfIt) {
   EXPECT_EQ(csv_rows(dir.path(), session), 90u);
 }
 
+// A count is a field only at its gain: a session in counts holds one gain code's frames, the
+// first frame's; a frame at another stops it with what came before kept. In uT every frame is
+// converted by its own gain, so a change is no stop there.
+TEST(SessionStore, InCountsFramesAtAnotherGainStopTheSessionUnmixed) {
+  using magcal::protocol::Chip;
+  const TempDir dir("magcald-gain");
+  SessionStore store(dir.path());
+  store.load();
+  const auto now = SessionStore::Clock::now;
+  const auto at_gain = [](std::uint8_t gain_code, int count) {
+    auto samples = of_chip(Chip::hmc5883l, count);
+    for (auto& sample : samples) sample.gain_code = gain_code;
+    return samples;
+  };
+  StartRequest counts;
+  counts.units = "counts";
+  counts.chip = "hmc5883l";
+  counts.chip_source = magcal::ChipSource::device;
+  ASSERT_TRUE(store.start(counts));
+  store.add_samples(at_gain(5, 60), magcal::Unit::counts, now());
+  auto batch = at_gain(5, 15);
+  const auto reset = at_gain(1, 30);
+  batch.insert(batch.end(), reset.begin(), reset.end());
+  store.add_samples(batch, magcal::Unit::counts, now());
+  auto session = store.current_session_json();
+  EXPECT_EQ(session["state"], "stopped");
+  EXPECT_EQ(session["stop_reason"], "gain_changed");
+  EXPECT_EQ(session["samples"], 75);
+  EXPECT_EQ(csv_rows(dir.path(), session), 75u);
+
+  StartRequest microtesla = counts;
+  microtesla.units = "uT";
+  ASSERT_TRUE(store.start(microtesla));
+  store.add_samples(at_gain(5, 60), magcal::Unit::microtesla, now());
+  store.add_samples(at_gain(1, 60), magcal::Unit::microtesla, now());
+  session = store.current_session_json();
+  EXPECT_EQ(session["state"], "collecting") << "uT samples of two gains are one field's";
+  EXPECT_EQ(session["samples"], 120);
+}
+
 // Once a fit's coverage is the session's, the session shows that figure as it is — later
 // samples do not add regions of their own beside it — until the next fit's; auto-stop reads it.
 TEST(Session, AFitsCoverageIsTheSessionsAsItIsAndDrivesAutoStop) {

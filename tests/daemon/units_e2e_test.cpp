@@ -1187,3 +1187,70 @@ TEST(DaemonUnits, ABinaryBridgeAfterAMotionCalSketchStopsTheSessionWithTheLinesO
   EXPECT_EQ(daemon.status()["session"]["chip_source"], "device");
   EXPECT_EQ(daemon.status()["session"]["state"], "collecting");
 }
+
+// Under --units counts nothing converts a frame: counts at two gains are two scales on one
+// ellipsoid's place. A gain change on the connection, and a bridge replugged and back at another
+// gain, each stop the session with its first gain's samples only, and the log says so truly.
+TEST(DaemonUnits, InCountsAGainChangeStopsTheSessionWithItsFirstGainsSamplesOnly) {
+  LinkedTty tty("magcal-counts-gain");
+  DaemonConfig config = daemon_config(tty);
+  config.args.insert(config.args.end(), {"--units", "counts"});
+  DaemonProcess daemon(config);
+  start_healthy(daemon);
+  ASSERT_TRUE(wait_until([&] { return connected(daemon); }, 10s)) << daemon.log_text();
+
+  // No replug: gain 5, then gain 1 (the bridge reset).
+  const auto first = daemon.post("/start");
+  ASSERT_EQ(first.status, 201) << first.body;
+  const std::string id = first.json()["id"];
+  tty.pty().write(frames(5, 600, 11));
+  ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 600; }, 20s));
+  tty.pty().write(frames(1, 100, 12));
+  ASSERT_TRUE(wait_until([&] { return daemon.status()["session"]["state"] == "stopped"; }, 10s))
+      << daemon.log_text();
+  json session = daemon.status()["session"];
+  EXPECT_EQ(session["stop_reason"], "gain_changed") << session.dump();
+  EXPECT_EQ(session["samples"], 600) << "no gain-1 count among the gain-5 ones";
+  const std::string log = daemon.log_text();
+  EXPECT_NE(log.find("gain code 5 -> 1 (counts are not converted: a session collecting stops"),
+            std::string::npos)
+      << log;
+  EXPECT_EQ(log.find("converted by their own gain"), std::string::npos) << log;
+  EXPECT_NE(log.find("frames at gain code 1 arrived after 600 in counts at gain code 5"),
+            std::string::npos)
+      << log;
+  // The session's fit is one gain's: the simulator's field in gain-5 counts.
+  const auto truth =
+      magcal::sim::true_calibration({}, magcal::protocol::Chip::hmc5883l, 5, magcal::Unit::counts);
+  const auto fitted = daemon.post("/fit", R"({"model": "full"})");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  EXPECT_EQ(fitted.json()["session_id"], id);
+  EXPECT_NEAR(fitted.json()["calibration"]["field_radius"].get<double>(), truth.field_radius,
+              0.01 * truth.field_radius);
+
+  // A replug: the bridge comes back at its start-up gain 1 while the session is at 5.
+  ASSERT_EQ(daemon.post("/start").status, 201);
+  tty.pty().write(frames(5, 300, 13));
+  ASSERT_TRUE(wait_until([&] { return session_samples(daemon) == 300; }, 20s));
+  ASSERT_NO_FATAL_FAILURE(swap(tty, daemon));
+  tty.pty().write(frames(1, 100, 14));
+  ASSERT_TRUE(wait_until([&] { return daemon.status()["session"]["state"] == "stopped"; }, 10s))
+      << daemon.log_text();
+  session = daemon.status()["session"];
+  EXPECT_EQ(session["stop_reason"], "gain_changed") << session.dump();
+  EXPECT_EQ(session["samples"], 300);
+}
+
+// In uT each frame is converted by its own gain: the same change stops nothing.
+TEST(DaemonUnits, InMicroteslaAGainChangeKeepsTheSessionCollecting) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path());
+  ASSERT_EQ(daemon->post("/start").status, 201);
+  pty.write(frames(5, 100, 15));
+  pty.write(frames(1, 100, 16));
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 200; }, 20s));
+  EXPECT_EQ(daemon->status()["session"]["state"], "collecting");
+  EXPECT_NE(daemon->log_text().find("gain code 5 -> 1 (samples converted by their own gain)"),
+            std::string::npos)
+      << daemon->log_text();
+}

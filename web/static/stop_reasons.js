@@ -12,6 +12,7 @@ export const STOP_REASONS = {
   daemon_restart: 'magcald stopped while it collected, keeping what had reached the disk',
   units_changed: 'samples in another unit arrived, none of them added',
   chip_changed: 'another chip was plugged in, none of its samples added',
+  gain_changed: 'the gain changed while it collected counts, no sample at the new gain added',
 };
 
 // The words for a stop reason; a code this page has no words for (a newer daemon's) shows as
