@@ -1460,7 +1460,7 @@ TEST(SessionStore, SamplesOfAnotherChipStopTheSessionUnmixed) {
 
 // The first samples fix the chip, whoever named it at the start (nothing is of the start's chip
 // yet); later samples must be of it. A text line names no chip: it does not fit a session whose
-// frames named theirs, and a session of text lines takes frames of its configured chip only.
+// frames named theirs, and a session of text lines takes no frame, even of its configured chip.
 TEST(SessionStore, TheFirstSamplesFixTheChipAndLaterOnesMustBeOfIt) {
   using magcal::protocol::Chip;
   const TempDir dir("magcald-chip-first");
@@ -1488,17 +1488,57 @@ TEST(SessionStore, TheFirstSamplesFixTheChipAndLaterOnesMustBeOfIt) {
   configured.chip_source = magcal::ChipSource::configured;
   ASSERT_TRUE(store.start(configured));
   store.add_samples(of_chip(std::nullopt, 40), magcal::Unit::microtesla, now());
-  store.add_samples(of_chip(Chip::hmc5883l, 40), magcal::Unit::microtesla, now());
   store.add_samples(of_chip(std::nullopt, 40), magcal::Unit::microtesla, now());
+  auto batch = of_chip(std::nullopt, 10);  // a bridge of its chip plugged in mid-read
+  const auto frames = of_chip(Chip::hmc5883l, 40);
+  batch.insert(batch.end(), frames.begin(), frames.end());
+  store.add_samples(batch, magcal::Unit::microtesla, now());
   session = store.current_session_json();
-  EXPECT_EQ(session["state"], "collecting") << "frames of its chip confirm it";
-  EXPECT_EQ(session["chip_source"], "configured") << "its text lines named nothing";
-  store.add_samples(of_chip(Chip::qmc5883l, 40), magcal::Unit::microtesla, now());
-  session = store.current_session_json();
-  EXPECT_EQ(session["stop_reason"], "chip_changed");
-  EXPECT_EQ(session["samples"], 120);
+  EXPECT_EQ(session["stop_reason"], "chip_changed") << "its lines never said the frames' chip";
+  EXPECT_EQ(session["samples"], 90);
   EXPECT_EQ(session["chip"], "hmc5883l");
-  EXPECT_EQ(csv_rows(dir.path(), session), 120u);
+  EXPECT_EQ(session["chip_source"], "configured") << "its text lines named nothing";
+  EXPECT_EQ(csv_rows(dir.path(), session), 90u);
+}
+
+// A count is a field only at its gain: a session in counts holds one gain code's frames, the
+// first frame's; a frame at another stops it with what came before kept. In uT every frame is
+// converted by its own gain, so a change is no stop there.
+TEST(SessionStore, InCountsFramesAtAnotherGainStopTheSessionUnmixed) {
+  using magcal::protocol::Chip;
+  const TempDir dir("magcald-gain");
+  SessionStore store(dir.path());
+  store.load();
+  const auto now = SessionStore::Clock::now;
+  const auto at_gain = [](std::uint8_t gain_code, int count) {
+    auto samples = of_chip(Chip::hmc5883l, count);
+    for (auto& sample : samples) sample.gain_code = gain_code;
+    return samples;
+  };
+  StartRequest counts;
+  counts.units = "counts";
+  counts.chip = "hmc5883l";
+  counts.chip_source = magcal::ChipSource::device;
+  ASSERT_TRUE(store.start(counts));
+  store.add_samples(at_gain(5, 60), magcal::Unit::counts, now());
+  auto batch = at_gain(5, 15);
+  const auto reset = at_gain(1, 30);
+  batch.insert(batch.end(), reset.begin(), reset.end());
+  store.add_samples(batch, magcal::Unit::counts, now());
+  auto session = store.current_session_json();
+  EXPECT_EQ(session["state"], "stopped");
+  EXPECT_EQ(session["stop_reason"], "gain_changed");
+  EXPECT_EQ(session["samples"], 75);
+  EXPECT_EQ(csv_rows(dir.path(), session), 75u);
+
+  StartRequest microtesla = counts;
+  microtesla.units = "uT";
+  ASSERT_TRUE(store.start(microtesla));
+  store.add_samples(at_gain(5, 60), magcal::Unit::microtesla, now());
+  store.add_samples(at_gain(1, 60), magcal::Unit::microtesla, now());
+  session = store.current_session_json();
+  EXPECT_EQ(session["state"], "collecting") << "uT samples of two gains are one field's";
+  EXPECT_EQ(session["samples"], 120);
 }
 
 // Once a fit's coverage is the session's, the session shows that figure as it is — later
