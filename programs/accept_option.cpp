@@ -2,6 +2,8 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <string>
+#include <utility>
 
 #include "input_error.hpp"
 #include "magcal/cli/option_table.hpp"
@@ -74,7 +76,11 @@ report::AcceptanceLimits verification_accept_argument(const std::string& text) {
 
 bool report_acceptance(nlohmann::json& result, const report::AcceptanceLimits& limits,
                        const char* tool) {
-  result["acceptance"] = report::evaluate_acceptance(result, limits);
+  return report_acceptance(result, report::evaluate_acceptance(result, limits), tool);
+}
+
+bool report_acceptance(nlohmann::json& result, nlohmann::json acceptance, const char* tool) {
+  result["acceptance"] = std::move(acceptance);
   for (const nlohmann::json& check : result["acceptance"]["checks"]) {
     if (check["pass"].get<bool>()) continue;
     const std::string why = check.contains("reason")
@@ -84,6 +90,25 @@ bool report_acceptance(nlohmann::json& result, const report::AcceptanceLimits& l
                  check["name"].get<std::string>().c_str(), why.c_str());
   }
   return result["acceptance"]["pass"].get<bool>();
+}
+
+std::string default_verification_limits_text() {
+  // Named: a range-for over a temporary's items() would dangle.
+  const nlohmann::json limits =
+      report::acceptance_limits_json(report::default_verification_limits());
+  std::string out;
+  for (const auto& [name, limit] : limits.items())
+    out += (out.empty() ? "" : ",") + name + "=" + limit.dump();
+  return out;
+}
+
+std::string default_limits_failed_text() {
+  return "the calibrated samples are off the calibration's unit sphere by more than the default "
+         "limits (" +
+         default_verification_limits_text() +
+         ", fractions of the target field): the calibration is another unit's, or this unit's "
+         "hard or soft iron changed since; check --calibration, or calibrate again from a full "
+         "rotation (--accept sets other limits)";
 }
 
 }  // namespace magcal::programs

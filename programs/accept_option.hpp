@@ -25,5 +25,14 @@ report::AcceptanceLimits verification_accept_argument(const std::string& text);
 // failed: coverage_min: 0.61 < 0.9"); returns whether every check passed.
 bool report_acceptance(nlohmann::json& result, const report::AcceptanceLimits& limits,
                        const char* tool);
+// The same with the acceptance already evaluated (report::evaluate_verification_acceptance).
+bool report_acceptance(nlohmann::json& result, nlohmann::json acceptance, const char* tool);
+
+// report::default_verification_limits() as --accept's list: "radius_std_max=0.1,...".
+std::string default_verification_limits_text();
+
+// What failing the default limits says of a verification, and what to do; `magcal verify` and
+// `magcal verify --daemon` print it after "magcal verify: <samples>: not verified: ".
+std::string default_limits_failed_text();
 
 }  // namespace magcal::programs

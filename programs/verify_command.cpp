@@ -31,12 +31,14 @@ constexpr const char* kVerifyUsageLine =
     "usage: magcal verify --calibration RESULT.json [options] FILE|-\n"
     "       magcal verify --daemon URL --calibration ID|latest [--session ID] [options]";
 
-constexpr const char* kVerifyAbout =
+constexpr const char* kVerifyAboutStart =
     "Applies the calibration of RESULT.json (a `magcal fit` or magcald result) unchanged to the\n"
     "samples in FILE (a second rotation of the same unit) and prints the verification JSON:\n"
     "the sphere of the calibrated samples, their residuals against the target field and their\n"
-    "coverage, judged by --accept's limits or, without it, by the default limits\n"
-    "residual_rms_max=0.1,radius_std_max=0.1 (HIGH_RESIDUAL's poor level, a fraction of the\n"
+    "coverage, judged by --accept's limits or, without it, by the default limits\n";
+
+constexpr const char* kVerifyAboutRest =
+    " (HIGH_RESIDUAL's poor level, a fraction of the\n"
     "target field: the calibrated samples' RMS distance from the calibration's own sphere, so a\n"
     "small turn verifies too, and their spread about their fitted sphere; a calibration of\n"
     "another unit, or from before this unit's iron changed, fails them); \"acceptance\" names\n"
@@ -54,8 +56,14 @@ constexpr const char* kVerifyAbout =
     "there).\n"
     "With --daemon, magcald applies the calibration of session ID (or its newest fit) to the\n"
     "samples of --session ID (default: its current session) and judges them by its configured\n"
-    "limits, overridden by --accept; the same exit statuses (3 also for its own limits), 4\n"
-    "when its reply has \"field_mismatch\" (the same check, on the session's samples).\n";
+    "limits, overridden by --accept, or with neither by the same default limits; the same exit\n"
+    "statuses (3 also for its own limits), 4 when its reply has \"field_mismatch\" (the same\n"
+    "check, on the session's samples) or fails the default limits.\n";
+
+// The default limits between the two are named from their one definition (report/).
+std::string verify_about() {
+  return std::string(kVerifyAboutStart) + default_verification_limits_text() + kVerifyAboutRest;
+}
 
 VerifyOptions parse_arguments(int argc, char** argv) {
   VerifyOptions options;
@@ -82,7 +90,7 @@ nlohmann::json read_result(const std::string& path) {
 int run(int argc, char** argv) {
   const VerifyOptions options = parse_arguments(argc, argv);
   if (options.help) {
-    std::fputs((std::string(kVerifyUsageLine) + "\n\n" + kVerifyAbout + "\noptions:\n" +
+    std::fputs((std::string(kVerifyUsageLine) + "\n\n" + verify_about() + "\noptions:\n" +
                 cli::options_help(verify_option_rows()))
                    .c_str(),
                stdout);
@@ -122,10 +130,10 @@ int run(int argc, char** argv) {
   // Without --accept the default limits judge, unless the field mismatch already says why.
   const bool judged = options.accept || !mismatch;
   const bool passed =
-      !judged ||
-      report_acceptance(result,
-                        options.accept ? *options.accept : report::default_verification_limits(),
-                        "magcal verify");
+      !judged || report_acceptance(result,
+                                   report::evaluate_verification_acceptance(
+                                       result, options.accept.value_or(report::AcceptanceLimits{})),
+                                   "magcal verify");
   std::fputs((result.dump(2) + "\n").c_str(), stdout);
   if (mismatch) {
     std::fprintf(stderr, "magcal verify: %s: %s; %s\n", name.c_str(),
@@ -136,14 +144,9 @@ int run(int argc, char** argv) {
                                "the calibration's unit");
     return 4;
   }
-  if (!passed && !options.accept) {
-    std::fprintf(stderr,
-                 "magcal verify: %s: not verified: the calibrated samples are off the "
-                 "calibration's unit sphere by more than the default limits (residual_rms_max and "
-                 "radius_std_max %g of the target field): the calibration is another unit's, or "
-                 "this unit's hard or soft iron changed since; check --calibration, or calibrate "
-                 "again from a full rotation (--accept sets other limits)\n",
-                 name.c_str(), fit::kResidualPoor);
+  if (!passed && result["acceptance"].value("default_limits", false)) {
+    std::fprintf(stderr, "magcal verify: %s: not verified: %s\n", name.c_str(),
+                 default_limits_failed_text().c_str());
     return 4;
   }
   return passed ? 0 : 3;

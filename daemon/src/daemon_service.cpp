@@ -326,12 +326,10 @@ Reply DaemonService::verify(const json& body) {
   verification["session_id"] = snapshot->session_id;
   verification["calibration_source"] = {{"session_id", source_session}};
   add_session_identity(verification, snapshot->session_id);
-  // A field mismatch fails acceptance with no limits set too: a hook reading
-  // .acceptance.pass must not miss a unit mix-up.
-  if (!limits.empty() || verification.contains("field_mismatch")) {
-    verification["acceptance"] = report::evaluate_acceptance(verification, limits);
-    ++(verification["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
-  }
+  // Always judged, by magcal verify's default limits when none are configured or asked: a hook
+  // reading .acceptance.pass must not miss another unit's calibration or a unit mix-up.
+  verification["acceptance"] = report::evaluate_verification_acceptance(verification, limits);
+  ++(verification["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
   const std::uint64_t seq = store_.store_verification(snapshot->session_id, verification);
   if (seq != 0) hand_to_hook(verification, "verification", seq);
   note_not_saved(verification, snapshot->session_id);

@@ -503,4 +503,12 @@ json evaluate_acceptance(const json& result, const AcceptanceLimits& limits) {
   return {{"pass", all_pass}, {"checks", std::move(checks)}};
 }
 
+json evaluate_verification_acceptance(const json& verification, const AcceptanceLimits& limits) {
+  if (!limits.empty() || verification.contains("field_mismatch"))
+    return evaluate_acceptance(verification, limits);
+  json acceptance = evaluate_acceptance(verification, default_verification_limits());
+  acceptance["default_limits"] = true;
+  return acceptance;
+}
+
 }  // namespace magcal::report

@@ -167,6 +167,109 @@ TEST_F(Rig, VerifyPassesWithTheUnitsOwnCalibrationAndFailsWithAnotherUnits) {
       << v.json()["acceptance"].dump(2);
 }
 
+namespace {
+// The names of an acceptance's checks, in its order.
+std::vector<std::string> check_names(const json& acceptance) {
+  std::vector<std::string> out;
+  for (const json& c : acceptance["checks"]) out.push_back(c["name"]);
+  return out;
+}
+}  // namespace
+
+// With no limits configured or asked, magcald judges a verification by `magcal verify`'s default
+// limits, so another unit's calibration fails through the daemon as its files fail offline;
+// limits a request names judge it alone.
+TEST_F(Rig, WithoutLimitsTheDaemonJudgesAVerificationByTheDefaultLimitsAsMagcalVerifyDoes) {
+  write_text(config(), "");  // no [acceptance]
+  const fs::path state = dir_.path() / "state";
+  fs::create_directories(state);
+  std::string calibrated;
+  {
+    auto daemon = rig_daemon("sim:rate=500,seed=8", config(), state);
+    calibrated = collect(*daemon, 2000);
+    ASSERT_EQ(daemon->post("/fit").status, 200);
+  }
+  // Another unit: hard iron 12.3 uT (a quarter of the field) off on x.
+  const fs::path truth = dir_.path() / "other-unit.json";
+  write_text(truth, R"({"hard_iron_ut": [-0.7, -43.1, -7.9]})");
+  auto daemon = rig_daemon("sim:rate=500,seed=9,truth=" + truth.string(), config(), state);
+  const std::string other = collect(*daemon, 2000);
+  const std::string url = "http://127.0.0.1:" + std::to_string(daemon->port());
+  const std::string body = json{{"calibration", calibrated}}.dump();
+
+  const auto wrong = daemon->post("/verify", body);
+  ASSERT_EQ(wrong.status, 200) << wrong.body;
+  const json judged = wrong.json()["acceptance"];
+  ASSERT_FALSE(wrong.json().contains("field_mismatch")) << wrong.body;
+  EXPECT_FALSE(judged["pass"]) << judged.dump(2);
+  EXPECT_TRUE(judged["default_limits"]) << judged.dump(2);
+  EXPECT_EQ(check_names(judged), (std::vector<std::string>{"radius_std_max", "residual_rms_max"}));
+  for (const json& c : judged["checks"]) EXPECT_EQ(c["limit"], 0.1) << c.dump();
+  EXPECT_TRUE(names(failing_checks(judged), "residual_rms_max")) << judged.dump(2);
+  const json stored = json::parse(read_text(state / "sessions" / other / "verification.json"));
+  EXPECT_EQ(stored["verification"]["acceptance"], judged);
+
+  // The same calibration and samples as files: magcal verify judges them alike.
+  const fs::path result = dir_.path() / "result.json", samples = dir_.path() / "samples.csv";
+  write_text(result, daemon->get("/sessions/" + calibrated + "/result").body);
+  write_text(samples, daemon->get("/sessions/" + other + "/samples").body);
+  const auto offline =
+      run({MAGCAL_PATH, "verify", "--calibration", result.string(), samples.string()}, dir_.path());
+  EXPECT_EQ(offline.exit_code, 4) << offline.err;
+  const json offline_acceptance = json::parse(offline.out)["acceptance"];
+  EXPECT_EQ(check_names(offline_acceptance), check_names(judged));
+  EXPECT_EQ(failing_checks(offline_acceptance), failing_checks(judged));
+  EXPECT_TRUE(offline_acceptance["default_limits"]) << offline.out;
+
+  // magcal verify --daemon says what magcal verify says of the files, and exits 4 as it does.
+  const auto remote =
+      run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated}, dir_.path());
+  EXPECT_EQ(remote.exit_code, 4) << remote.err;
+  EXPECT_NE(remote.err.find("acceptance failed: residual_rms_max"), std::string::npos)
+      << remote.err;
+  EXPECT_NE(remote.err.find("session " + other + ": not verified: "), std::string::npos)
+      << remote.err;
+  EXPECT_NE(remote.err.find("radius_std_max=0.1,residual_rms_max=0.1"), std::string::npos)
+      << remote.err;
+  const std::string advice = "the calibration is another unit's";
+  EXPECT_NE(offline.err.find(advice), std::string::npos) << offline.err;
+  EXPECT_NE(remote.err.find(advice), std::string::npos) << remote.err;
+
+  // A request's limits judge it, those only: a residual limit it passes, a coverage limit.
+  const auto loose = daemon->post(
+      "/verify",
+      json{{"calibration", calibrated}, {"acceptance", {{"residual_rms_max", 0.5}}}}.dump());
+  ASSERT_EQ(loose.status, 200) << loose.body;
+  EXPECT_TRUE(loose.json()["acceptance"]["pass"]) << loose.body;
+  EXPECT_FALSE(loose.json()["acceptance"].contains("default_limits")) << loose.body;
+  EXPECT_EQ(check_names(loose.json()["acceptance"]), std::vector<std::string>{"residual_rms_max"});
+  const auto coverage = daemon->post(
+      "/verify", json{{"calibration", calibrated}, {"acceptance", {{"coverage_min", 0.5}}}}.dump());
+  ASSERT_EQ(coverage.status, 200) << coverage.body;
+  EXPECT_TRUE(coverage.json()["acceptance"]["pass"]) << coverage.body;
+  EXPECT_EQ(check_names(coverage.json()["acceptance"]), std::vector<std::string>{"coverage_min"});
+  // And through magcal verify --daemon: 0 for limits passed, 3 for limits of its own failed.
+  const auto passed = run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated,
+                           "--accept", "residual_rms_max=0.5"},
+                          dir_.path());
+  EXPECT_EQ(passed.exit_code, 0) << passed.err;
+  const auto failed = run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated,
+                           "--accept", "residual_rms_max=0.01"},
+                          dir_.path());
+  EXPECT_EQ(failed.exit_code, 3) << failed.err;
+  EXPECT_EQ(failed.err.find("not verified"), std::string::npos) << failed.err;
+
+  // This unit's own calibration passes the default limits.
+  ASSERT_EQ(daemon->post("/fit").status, 200);
+  const auto own = daemon->post("/verify", R"({"calibration": "latest"})");
+  ASSERT_EQ(own.status, 200) << own.body;
+  EXPECT_TRUE(own.json()["acceptance"]["pass"]) << own.body;
+  EXPECT_TRUE(own.json()["acceptance"]["default_limits"]) << own.body;
+  EXPECT_EQ(run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", "latest"}, dir_.path())
+                .exit_code,
+            0);
+}
+
 TEST_F(Rig, MagcalFitAcceptExitsZeroOnPassThreeOnFailTwoOnABadLimit) {
   const std::string capture = std::string(MAGCAL_TESTDATA_DIR) + "/bazhin-ellipsoid/mag_out.txt";
   const auto pass = run({MAGCAL_PATH, "fit", "--accept", config().string(), capture}, dir_.path());

@@ -380,7 +380,9 @@ TEST_F(Fleet, AVerifyOfACalibrationInAnotherUnitThanItsResultSaysIsAFieldMismatc
   const auto clean = d->post("/verify", R"({"calibration": "latest"})");
   ASSERT_EQ(clean.status, 200) << clean.body;
   EXPECT_FALSE(clean.json().contains("field_mismatch")) << clean.body;
-  EXPECT_FALSE(clean.json().contains("acceptance")) << clean.body;  // no limits, nothing judged
+  // No limits: judged by the default ones, which this unit's own calibration passes.
+  EXPECT_TRUE(clean.json()["acceptance"]["pass"]) << clean.body;
+  EXPECT_TRUE(clean.json()["acceptance"]["default_limits"]) << clean.body;
   const auto passed =
       d->post("/verify", json{{"calibration", "latest"}, {"acceptance", lenient}}.dump());
   ASSERT_EQ(passed.status, 200) << passed.body;

@@ -83,10 +83,11 @@ void check_limits_apply(const AcceptanceLimits& limits, AcceptanceDocument docum
 // for a verification.
 AcceptanceLimits limits_for(AcceptanceLimits limits, AcceptanceDocument document);
 
-// The limits `magcal verify` judges a verification by when given none: the calibrated
-// samples' sphere centred within, and scattering about it by at most, HIGH_RESIDUAL's poor level
-// (fit::kResidualPoor, a fraction of the target field). A calibration of another unit, or of
-// this one before its hard or soft iron changed, fails them.
+// The limits a verification is judged by when given none (`magcal verify` without --accept,
+// POST /verify with none configured or asked): the calibrated samples' RMS distance from the
+// calibration's own sphere, and their spread about their fitted sphere, at most
+// HIGH_RESIDUAL's poor level (fit::kResidualPoor, a fraction of the target field). A
+// calibration of another unit, or of this one before its hard or soft iron changed, fails them.
 AcceptanceLimits default_verification_limits();
 
 // The limits as JSON, with the same names (for logs and the docs' example).
@@ -99,6 +100,13 @@ nlohmann::json acceptance_limits_json(const AcceptanceLimits& limits);
 // A verification with "field_mismatch" fails whatever the limits (none included): a last check
 // "field_mismatch" with the ratio furthest from 1, the limit and the message as its reason.
 nlohmann::json evaluate_acceptance(const nlohmann::json& result, const AcceptanceLimits& limits);
+
+// A verification's acceptance: evaluate_acceptance by `limits`, or, when they set none, by
+// default_verification_limits(), marked "default_limits": true so a client can tell a station's
+// limits from these. A field mismatch with no limits is judged by its own check alone: it says
+// why already, and the residuals then measure the unit mix-up.
+nlohmann::json evaluate_verification_acceptance(const nlohmann::json& verification,
+                                                const AcceptanceLimits& limits);
 
 // The names of the checks, in table order (docs and usage texts list them from here).
 std::vector<std::string> acceptance_check_names();
