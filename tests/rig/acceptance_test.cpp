@@ -329,6 +329,40 @@ TEST(Acceptance, AFieldMismatchFailsEveryVerificationAndNamesTheReason) {
   EXPECT_TRUE(evaluate_acceptance(result(0.01, 0.9), {})["pass"]);
 }
 
+// A verification is judged by the default limits when given none, and says so; limits given
+// judge it alone; a field mismatch without limits by its own check alone, as it says why.
+TEST(Acceptance, AVerificationWithoutLimitsIsJudgedByTheDefaultLimits) {
+  using magcal::report::evaluate_verification_acceptance;
+  json verification = result(0.03, 0.9);
+  verification["residuals"] = {{"rms", 0.25}};  // another unit's calibration: 0.25 of the field
+  const json by_default = evaluate_verification_acceptance(verification, {});
+  EXPECT_FALSE(by_default["pass"]) << by_default.dump(2);
+  EXPECT_EQ(by_default["default_limits"], true);
+  ASSERT_EQ(by_default["checks"].size(), 2u) << by_default.dump(2);
+  EXPECT_EQ((*check(by_default, "radius_std_max"))["pass"], true);
+  EXPECT_EQ((*check(by_default, "residual_rms_max"))["pass"], false);
+  EXPECT_EQ(magcal::report::acceptance_limits_json(magcal::report::default_verification_limits()),
+            (json{{"radius_std_max", 0.1}, {"residual_rms_max", 0.1}}));
+  verification["residuals"]["rms"] = 0.02;
+  EXPECT_TRUE(evaluate_verification_acceptance(verification, {})["pass"]);
+
+  AcceptanceLimits coverage;
+  coverage.coverage_min = 0.5;
+  verification["residuals"]["rms"] = 0.25;
+  const json given = evaluate_verification_acceptance(verification, coverage);
+  EXPECT_TRUE(given["pass"]) << given.dump(2);
+  EXPECT_FALSE(given.contains("default_limits"));
+  EXPECT_EQ(given["checks"].size(), 1u);
+
+  verification["field_mismatch"] = {
+      {"ratio", 0.9}, {"radius_ratio", 0.004}, {"limit", 2.0}, {"message", "another unit"}};
+  const json mismatched = evaluate_verification_acceptance(verification, {});
+  EXPECT_FALSE(mismatched["pass"]);
+  EXPECT_FALSE(mismatched.contains("default_limits"));
+  ASSERT_EQ(mismatched["checks"].size(), 1u) << mismatched.dump(2);
+  EXPECT_EQ(mismatched["checks"][0]["name"], "field_mismatch");
+}
+
 // A calibration without target_field (a hand-made one, another tool's) is the unit sphere's, as
 // calibration_from_json reads it: its sphere checks are judged, not failed as missing.
 TEST(Acceptance, SphereChecksOfACalibrationWithoutTargetFieldAreOfTheUnitSphere) {
