@@ -575,12 +575,17 @@ TEST_F(StorageFaults, SessionDirDeletedMidCollectionIsRewrittenAndSurvivesAResta
   // On disk (not only in memory) before the directory goes.
   ASSERT_TRUE(wait_until(
       [&] { return parse_samples_csv(read_text(session_dir / "samples.csv")).size() == 300; }, 5s));
-  // As `rm -rf` run again until it is gone: a file the daemon writes there meanwhile can make one
-  // pass fail with "Directory not empty".
+  // Deleted in one step, as `mv DIR aside && rm -rf aside`. `rm -rf DIR` unlinks one entry at a
+  // time: a file the daemon writes there meanwhile (session.json after a live fit, or the
+  // rewrite of a samples.csv it already found gone) fails it with "Directory not empty", and
+  // running it again deletes that rewrite: two deletions, two rewrites. The daemon writes by
+  // DIR's path, so only a write already under way can land in `aside`: removed until it is gone.
+  const fs::path aside = dir.path() / "session-deleted";
+  fs::rename(session_dir, aside);
   std::error_code removed;
   ASSERT_TRUE(wait_until(
       [&] {
-        fs::remove_all(session_dir, removed);
+        fs::remove_all(aside, removed);
         return !removed;
       },
       10s))
@@ -610,6 +615,9 @@ TEST_F(StorageFaults, SessionDirDeletedMidCollectionIsRewrittenAndSurvivesAResta
   std::cout << "[ figures  ] rm -rf of the session dir after 300 samples: " << on_disk.size()
             << " of 600 samples in samples.csv after stop; " << report << "\n";
   EXPECT_EQ(on_disk, bridge.sent()) << "samples.csv has a hole or extra lines";
+  // One deletion, one rewrite: the rewritten file is not taken for a deleted one.
+  storage = daemon->status()["storage"];
+  EXPECT_EQ(storage["rewritten"].size(), 1u) << storage.dump();
 
   daemon->send_signal(SIGTERM);
   ASSERT_TRUE(daemon->wait_exit(5s).has_value());
