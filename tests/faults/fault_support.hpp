@@ -110,6 +110,13 @@ inline std::vector<Reading> parse_samples_csv(const std::string& text) {
   return readings;
 }
 
+// The readings of `text`'s whole lines, a last line cut short left out: a file read while the
+// daemon appends to it can end mid-line (a write() becomes visible page by page), and so can
+// one a full disk cut.
+inline std::vector<Reading> parse_whole_sample_lines(const std::string& text) {
+  return parse_samples_csv(text.substr(0, text.rfind('\n') + 1));
+}
+
 // True when `kept` is exactly the first kept.size() readings of `sent`.
 inline bool is_prefix(const std::vector<Reading>& kept, const std::vector<Reading>& sent) {
   if (kept.size() > sent.size()) return false;

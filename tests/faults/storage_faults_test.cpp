@@ -209,8 +209,8 @@ TEST_F(StorageFaults, AnOlderSessionsSamplesKeptOutByAFullDiskAreSaidToBeUnwritt
   const fs::path samples_file = session_path(first) / "samples.csv";
   Bridge bridge(67);
   bridge.send(pty, 300);
-  ASSERT_TRUE(
-      wait_until([&] { return parse_samples_csv(read_text(samples_file)).size() == 300; }, 5s));
+  ASSERT_TRUE(wait_until(
+      [&] { return parse_whole_sample_lines(read_text(samples_file)).size() == 300; }, 5s));
 
   fill(state / "filler");
   bridge.send(pty, 200);
@@ -272,8 +272,8 @@ TEST_F(StorageFaults, SamplesMagcaldGaveUpOnAreSaidNeverWrittenAlsoAfterARestart
   const fs::path samples_file = session_path(first) / "samples.csv";
   Bridge bridge(97);
   bridge.send(pty, 300);
-  ASSERT_TRUE(
-      wait_until([&] { return parse_samples_csv(read_text(samples_file)).size() == 300; }, 5s));
+  ASSERT_TRUE(wait_until(
+      [&] { return parse_whole_sample_lines(read_text(samples_file)).size() == 300; }, 5s));
 
   // More than the file's last page takes, and more than the limit beyond it.
   fill(state / "filler");
@@ -314,10 +314,7 @@ TEST_F(StorageFaults, SamplesMagcaldGaveUpOnAreSaidNeverWrittenAlsoAfterARestart
   EXPECT_GE(on_disk, 300u) << while_full[0];
   EXPECT_LT(on_disk, 1300u) << while_full[0];
   // The file as the writer left it: the first samples sent, then a line the full page cut.
-  const auto whole_lines = [&] {
-    const std::string text = read_text(samples_file);
-    return parse_samples_csv(text.substr(0, text.rfind('\n') + 1));
-  };
+  const auto whole_lines = [&] { return parse_whole_sample_lines(read_text(samples_file)); };
   const std::vector<Reading> kept = whole_lines();
   EXPECT_EQ(kept.size(), on_disk);
   EXPECT_TRUE(is_prefix(kept, bridge.sent()));
@@ -514,8 +511,8 @@ TEST_F(StorageFaults, AVerifyIsAnsweredWhileASyncPassIsStuckInAWrite) {
   const fs::path samples_file = session_path(collecting) / "samples.csv";
   Bridge bridge(92);
   bridge.send(pty, 600);
-  ASSERT_TRUE(
-      wait_until([&] { return parse_samples_csv(read_text(samples_file)).size() == 600; }, 5s));
+  ASSERT_TRUE(wait_until(
+      [&] { return parse_whole_sample_lines(read_text(samples_file)).size() == 600; }, 5s));
 
   // The gate closes: the next samples sync waits in its open() for a writer. Opening it here
   // succeeds only once the daemon is there; holding it open keeps the daemon's read() waiting.
@@ -574,7 +571,10 @@ TEST_F(StorageFaults, SessionDirDeletedMidCollectionIsRewrittenAndSurvivesAResta
   bridge.send(pty, 300);
   // On disk (not only in memory) before the directory goes.
   ASSERT_TRUE(wait_until(
-      [&] { return parse_samples_csv(read_text(session_dir / "samples.csv")).size() == 300; }, 5s));
+      [&] {
+        return parse_whole_sample_lines(read_text(session_dir / "samples.csv")).size() == 300;
+      },
+      5s));
   // Deleted in one step, as `mv DIR aside && rm -rf aside`. `rm -rf DIR` unlinks one entry at a
   // time: a file the daemon writes there meanwhile (session.json after a live fit, or the
   // rewrite of a samples.csv it already found gone) fails it with "Directory not empty", and
