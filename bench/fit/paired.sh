@@ -4,9 +4,10 @@
 # given, an older magcal binary, on the same files. Each round runs every program once, in an
 # order that rotates per round, so a shared machine's load falls on all of them alike; the
 # figures are medians over the rounds of /usr/bin/time's wall, CPU (user + sys, 10 ms steps) and
-# peak RSS, and, when perf is installed, perf stat's task-clock (CPU in ms, /usr/bin/time's own
-# ~1 ms included), with the load average before and after. hyperfine (compare.sh) runs one
-# program's runs back to back, which a load that changes by the minute turns into a difference.
+# peak RSS, and, when perf is installed, perf stat's task-clock of the program alone (CPU in ms,
+# a second run right after), with the load average before and after. hyperfine (compare.sh)
+# runs one program's runs back to back, which a load that changes by the minute turns into a
+# difference.
 # Needs python3-numpy (install-deps.sh with MAGCAL_WITH_BENCH=1). Figures: fit/README.md "Speed".
 # usage: bench/fit/paired.sh [BUILD_DIR] [ROUNDS] [OLD_MAGCAL]   (default: build 11)
 set -euo pipefail
@@ -49,12 +50,11 @@ for n in 100000 1000000; do
     for ((k = 0; k < count; k++)); do
       name=${names[$(((round + k) % count))]}
       command_of "$name" "$file"
+      /usr/bin/time -f "%e %U %S %M" -o "$work/t" "${cmd[@]}" >/dev/null
       if [[ -n "$perf" ]]; then
-        "$perf" stat -x, -e task-clock -o "$work/p" -- \
-          /usr/bin/time -f "%e %U %S %M" -o "$work/t" "${cmd[@]}" >/dev/null
+        # The program alone, run again: /usr/bin/time under perf adds its own ~3 ms.
+        "$perf" stat -x, -e task-clock -o "$work/p" -- "${cmd[@]}" >/dev/null
         awk -F, '/task-clock/ {print $1}' "$work/p" >>"$work/$name-$n.task"
-      else
-        /usr/bin/time -f "%e %U %S %M" -o "$work/t" "${cmd[@]}" >/dev/null
       fi
       read -r wall user sys rss <"$work/t"
       echo "$wall" >>"$work/$name-$n.wall"
