@@ -10,11 +10,14 @@
 // (ascii counts to a field unit: a text line carries no gain) is a usage error, found when the
 // format is known and before any sample is printed.
 #include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
 #include <unistd.h>
 
 #include <cerrno>
 #include <charconv>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <cstring>
 #include <optional>
@@ -32,6 +35,50 @@ namespace magcal::programs {
 namespace {
 
 constexpr const char* kDecodeUsageLine = "usage: magcal decode [options] FILE|-";
+
+// The SIGINT or SIGTERM that stops the decoding, 0 until one comes. A live tty never reaches
+// end of file, so the read loop ends on a signal and prints the counters before the signal
+// ends the program. The handler only sets this (nothing else is async-signal-safe to do).
+volatile std::sig_atomic_t g_stop_signal = 0;
+extern "C" void on_stop_signal(int signal_number) {
+  g_stop_signal = signal_number;
+}
+
+// SA_RESETHAND: a second Ctrl-C ends the program at once (stdout blocked by a paused pager).
+// No SA_RESTART: a blocked write to stdout returns EINTR and gives up.
+sigset_t catch_stop_signals() {
+  sigset_t signals;
+  sigemptyset(&signals);
+  struct sigaction action {};
+  action.sa_handler = on_stop_signal;
+  action.sa_flags = static_cast<int>(SA_RESETHAND);  // glibc defines it as 0x80000000u
+  sigemptyset(&action.sa_mask);
+  for (const int signal_number : {SIGINT, SIGTERM}) {
+    // One ignored when we started stays so (a shell script's `magcal decode ... &` ignores
+    // SIGINT): then it never stops us, as before.
+    struct sigaction inherited {};
+    sigaction(signal_number, nullptr, &inherited);
+    if (inherited.sa_handler == SIG_IGN) continue;
+    sigaddset(&signals, signal_number);
+    sigaction(signal_number, &action, nullptr);
+  }
+  return signals;
+}
+
+// Waits until `fd` has input (or its end); false once a stop signal came. The signals are
+// blocked from the check until ppoll unblocks them atomically, so one arriving in between ends
+// the wait instead of leaving a read blocked on an idle tty.
+bool wait_for_input(int fd, const sigset_t& stop_signals) {
+  sigset_t before;
+  sigprocmask(SIG_BLOCK, &stop_signals, &before);
+  if (g_stop_signal == 0) {
+    pollfd input{fd, POLLIN, 0};
+    ::ppoll(&input, 1, nullptr, &before);  // an error is left to the read that follows
+  }
+  const bool go_on = g_stop_signal == 0;
+  sigprocmask(SIG_SETMASK, &before, nullptr);
+  return go_on;
+}
 
 struct DecodeCommandOptions {
   protocol::DecoderOptions decoder;
@@ -90,7 +137,9 @@ void print_decode_help() {
       "Decodes a bridge capture (FILE, or - for stdin) and prints one sample per line, 'x y z'\n"
       "in device axes; the decoder's counters go to stderr as JSON at the end, with the unit of\n"
       "the output (\"units\") and truncated_bytes, the bytes of a frame or line the end of the\n"
-      "input cut off. Values in uT, gauss or mG are printed to 0.00001 gauss (0.001 uT,\n"
+      "input cut off. A live tty has no end: Ctrl-C (SIGINT) or SIGTERM prints the counters,\n"
+      "then the signal ends the program (a shell's $? is 130 or 143; a second one ends it at\n"
+      "once). Values in uT, gauss or mG are printed to 0.00001 gauss (0.001 uT,\n"
       "0.01 mG), below any supported chip's resolution. A tty whose other side hung up (EIO, a\n"
       "closed pseudo-tty) ends the input as end of file does. Bad lines of a text stream are\n"
       "explained on stderr before the counters: the first one's number and reason, and the\n"
@@ -138,7 +187,7 @@ class OutputBuffer {
     std::size_t done = 0;
     while (done < used_) {
       const ssize_t n = ::write(STDOUT_FILENO, buffer_.data() + done, used_ - done);
-      if (n < 0 && errno == EINTR) continue;
+      if (n < 0 && errno == EINTR && g_stop_signal == 0) continue;
       if (n <= 0) {
         failed_ = true;
         break;
@@ -298,7 +347,9 @@ int run_decode_command(int argc, char** argv) {
     if (fd != STDIN_FILENO) ::close(fd);
     return 2;
   }
+  const sigset_t stop_signals = catch_stop_signals();
   for (;;) {
+    if (!wait_for_input(fd, stop_signals)) break;
     const ssize_t n = ::read(fd, chunk.data(), chunk.size());
     if (n < 0 && errno == EINTR) continue;
     // A tty reads EIO once its other side has closed (a pty's writer, a hung-up line): nothing
@@ -328,6 +379,12 @@ int run_decode_command(int argc, char** argv) {
   explain_bad_lines(*decoder, path == "-" ? "stdin" : path);
   print_counters(*decoder, units ? units->units
                                  : protocol::output_units(options, protocol::Format::automatic));
+  if (const int signal_number = g_stop_signal) {
+    // Ended by the signal as before it was caught, so a caller sees the signal, not an exit.
+    std::signal(signal_number, SIG_DFL);
+    std::raise(signal_number);
+    return 128 + signal_number;
+  }
   if (status != 0) return status;
   return decoded > 0 ? 0 : 1;
 }

@@ -49,6 +49,14 @@ target_compile_definitions(daemon_units_e2e_test PRIVATE MAGCAL_PATH="$<TARGET_F
 add_dependencies(daemon_units_e2e_test magcal)
 gtest_discover_tests(daemon_units_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 
+# `magcal decode` on a live tty (a pty the test writes frames to), stopped by a signal.
+add_executable(daemon_decode_tty_test decode_tty_test.cpp)
+target_link_libraries(daemon_decode_tty_test PRIVATE magcal_test_support magcal_protocol
+  GTest::gtest_main magcal_warnings util)
+target_compile_definitions(daemon_decode_tty_test PRIVATE MAGCAL_PATH="$<TARGET_FILE:magcal>")
+add_dependencies(daemon_decode_tty_test magcal)
+gtest_discover_tests(daemon_decode_tty_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
+
 # One coverage definition: /status, the live fit, the result and the history agree.
 add_executable(daemon_coverage_e2e_test coverage_e2e_test.cpp)
 target_link_libraries(daemon_coverage_e2e_test PRIVATE magcal_test_support magcal_sim
