@@ -229,6 +229,17 @@ std::optional<int> start_simulator(asio::io_context& io, const Options& options,
     log::error(std::string("--device ") + options.device + ": " + error.what());
     return kExitUsage;
   }
+  // The reader would decode another format than the simulator sends: every byte refused, the
+  // device stale from the start.
+  if (options.format != magcal::protocol::Format::automatic &&
+      options.format != spec.options.format) {
+    const std::string sends = magcal::protocol::to_string(spec.options.format);
+    log::error("--device " + options.device + " sends " + sends + " (sim:format=, default " +
+               "binary) and --format " + magcal::protocol::to_string(options.format) +
+               " reads another format: give --format " + sends +
+               " or auto, or sim:format=" + magcal::protocol::to_string(options.format));
+    return kExitUsage;
+  }
   try {
     sim.emplace(io, spec.options);
   } catch (const std::exception& error) {

@@ -392,8 +392,8 @@ TEST(DaemonUnits, MotionCalLinesAreStoredInMicroteslaAndCountsIsRefusedAtStart) 
   // A format known at start (the simulator's own, or --format): refused before serving.
   for (const std::vector<std::string>& args :
        {std::vector<std::string>{"--device", "sim:format=motioncal,rate=200", "--units", "counts"},
-        std::vector<std::string>{"--device", "sim", "--format", "motioncal", "--units",
-                                 "COUNTS"}}) {
+        std::vector<std::string>{"--device", "sim:format=motioncal", "--format", "motioncal",
+                                 "--units", "COUNTS"}}) {
     const auto [code, log] = refused_start(args);
     EXPECT_EQ(code, 2) << log;
     EXPECT_NE(log.find(kMotionCalRefusal), std::string::npos) << log;
@@ -412,6 +412,26 @@ TEST(DaemonUnits, MotionCalLinesAreStoredInMicroteslaAndCountsIsRefusedAtStart) 
             0u);
   // The simulator's field in uT (48), not the 480 its 0.1 uT integers would read as counts.
   expect_fit_in(daemon, "uT", 22, 67);
+}
+
+// A --format that is not what the simulator sends would decode none of its bytes and leave the
+// device stale: refused at start, both formats named, the way out said.
+TEST(DaemonUnits, ASimulatorFormatOtherThanFormatIsRefusedAtStart) {
+  struct Case {
+    std::vector<std::string> args;
+    std::string says;
+  };
+  for (const Case& c :
+       {Case{{"--device", "sim:format=motioncal", "--format", "binary"},
+             "--device sim:format=motioncal sends motioncal (sim:format=, default "
+             "binary) and --format binary reads another format: give --format "
+             "motioncal or auto, or sim:format=binary"},
+        Case{{"--device", "sim", "--format", "ascii"}, "--device sim sends binary"}}) {
+    SCOPED_TRACE(c.args[1]);
+    const auto [code, log] = refused_start(c.args);
+    EXPECT_EQ(code, 2) << log;
+    EXPECT_NE(log.find(c.says), std::string::npos) << log;
+  }
 }
 
 // Under --format auto the format is known at the first line: Raw: lines under --units counts
