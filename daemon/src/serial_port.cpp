@@ -1,6 +1,7 @@
 #include "serial_port.hpp"
 
 #include <fcntl.h>
+#include <grp.h>
 #include <sys/file.h>
 #include <sys/ioctl.h>
 #include <sys/stat.h>
@@ -78,6 +79,33 @@ std::string not_a_port(const std::string& path, const std::string& what) {
   return path_and_target(path) + " is " + what + ", not a serial port";
 }
 
+// What to do about an open the kernel refused, in the packaged unit's terms
+// (systemd/magcald.service): EACCES is the device file's group and mode, EPERM the unit's device
+// policy. `info` is the device's stat, null when that failed too.
+std::string refusal_hint(int error, const struct stat* info) {
+  if (error == EPERM)
+    return " (under magcald.service: its DevicePolicy=closed allows ttyUSB and ttyACM devices "
+           "only, by the drivers loaded when it started; for another tty add `DeviceAllow=char-"
+           "<driver> rw` with `systemctl edit magcald`, for a driver loaded since, restart it)";
+  if (error != EACCES) return "";
+  std::string group = "dialout";
+  if (info != nullptr) {
+    struct group entry {};
+    struct group* found = nullptr;
+    char names[1024];
+    if (getgrgid_r(info->st_gid, &entry, names, sizeof names, &found) == 0 && found != nullptr)
+      group = found->gr_name;
+    else
+      group = std::to_string(info->st_gid);
+    if ((info->st_mode & (S_IRGRP | S_IWGRP)) != (S_IRGRP | S_IWGRP))
+      return " (its mode gives its group no read and write: a udev rule as "
+             "systemd/99-magcal.rules sets GROUP=\"dialout\", MODE=\"0660\")";
+  }
+  return " (magcald's user needs the device's group " + group + ": `usermod -aG " + group +
+         " USER` and log in again, or under systemd SupplementaryGroups=" + group +
+         ", which magcald.service sets for dialout)";
+}
+
 }  // namespace
 
 int open_serial_port(const std::string& path, int baud) {
@@ -87,7 +115,8 @@ int open_serial_port(const std::string& path, int baud) {
                           "unsupported baud rate " + std::to_string(baud));
   // stat follows symlinks, as open does. A path it cannot reach is left to open's error.
   struct stat info {};
-  if (::stat(path.c_str(), &info) == 0) {
+  const bool stated = ::stat(path.c_str(), &info) == 0;
+  if (stated) {
     if (const char* what = never_a_tty(info.st_mode))
       throw SerialOpenError(SerialOpenError::Kind::not_a_port, not_a_port(path, what));
   }
@@ -101,7 +130,8 @@ int open_serial_port(const std::string& path, int baud) {
             : (error == EBUSY ? SerialOpenError::Kind::busy : SerialOpenError::Kind::other);
     throw SerialOpenError(kind,
                           "cannot open " + path + ": " + errno_text(error) +
-                              (error == EBUSY ? " (in exclusive use by another process)" : ""));
+                              (error == EBUSY ? " (in exclusive use by another process)" : "") +
+                              refusal_hint(error, stated ? &info : nullptr));
   }
   auto fail = [&](SerialOpenError::Kind kind, const std::string& message) {
     ::close(fd);

@@ -1,6 +1,7 @@
 // The bridge's commands end to end: the real magcald, its real HTTP server, and either the
 // built-in simulator behind a pty (--device sim, which answers commands as the firmware does)
 // or the test itself playing a bridge on a pty (one that answers only what the test lets it).
+#include <grp.h>
 #include <gtest/gtest.h>
 #include <poll.h>
 #include <sys/wait.h>
@@ -1644,3 +1645,41 @@ TEST(DeviceApi, GainChangesAreTheConnectionsNewestAndNameASessionOnlyWhileOneCol
 }
 
 }  // namespace
+
+// A port the daemon's user may not open is waited for, as an absent one is, and the log and
+// device.error say what would let it: the device's group, or its mode when the group has no
+// access. Run as nobody without groups; root (CI) would open any port.
+TEST(DeviceApi, APortThatRefusesTheUserSaysWhichGroupOrModeWouldLetItOpen) {
+  const struct group* dialout = ::getgrnam("dialout");
+  ASSERT_NE(dialout, nullptr) << "Debian's dialout group";
+  struct Case {
+    mode_t mode;
+    std::string hint;
+  };
+  for (const Case& c :
+       {Case{0660,
+             "Permission denied (magcald's user needs the device's group dialout: `usermod -aG "
+             "dialout USER` and log in again, or under systemd SupplementaryGroups=dialout"},
+        Case{0600,
+             "Permission denied (its mode gives its group no read and write: a udev rule "
+             "as systemd/99-magcal.rules sets GROUP=\"dialout\", MODE=\"0660\")"}}) {
+    SCOPED_TRACE(c.mode);
+    PtyPair pty;
+    ASSERT_EQ(::chown(pty.slave_path().c_str(), 0, dialout->gr_gid), 0);
+    ASSERT_EQ(::chmod(pty.slave_path().c_str(), c.mode), 0);
+    TempDir dir("refused-port");
+    DaemonConfig config = nobody_on_sim(nobody_state_dir(dir));
+    config.args = {"--device", pty.slave_path()};
+    DaemonProcess daemon(config);
+    daemon.start();
+    ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+    const std::string said = "cannot open " + pty.slave_path() + ": " + c.hint;
+    EXPECT_TRUE(wait_until([&] { return daemon.log_text().find(said) != std::string::npos; }, 10s))
+        << daemon.log_text();
+    EXPECT_NE(daemon.log_text().find("; waiting for the device"), std::string::npos)
+        << daemon.log_text();
+    const json device = daemon.status()["device"];
+    EXPECT_FALSE(device["connected"].get<bool>()) << device.dump();
+    EXPECT_NE(device["error"].get<std::string>().find(c.hint), std::string::npos) << device.dump();
+  }
+}
