@@ -724,8 +724,14 @@ std::uint64_t flag(bool on) {
 const MetricRow kMetrics[] = {
     {"device_connected", "gauge", "1 when the device is open.",
      [](const MetricInputs& in) -> MetricValue { return flag(in.device.connected); }},
-    {"device_stale", "gauge", "1 when connected but silent for --stale-after.",
+    {"device_stale", "gauge",
+     "1 when connected but no reading (without a sensor: no heartbeat) for --stale-after.",
      [](const MetricInputs& in) -> MetricValue { return flag(in.device.stale); }},
+    {"device_no_sensor", "gauge",
+     "1 while the bridge sends heartbeats in place of readings: alive, no sensor answers it.",
+     [](const MetricInputs& in) -> MetricValue {
+       return flag(in.device.connected && in.device.sensor == SensorState::none);
+     }},
     {"device_reconnects_total", "counter", "Reopens of the device after a disconnect.",
      [](const MetricInputs& in) -> MetricValue { return in.device.reconnects; }},
     {"last_frame_age_seconds", "gauge", "Seconds since the last sample (-1 before any).",

@@ -390,8 +390,12 @@ DeviceStatus DeviceReader::status() const {
   if (last_frame_at_)
     status.last_frame_age_s = std::chrono::duration<double>(now - *last_frame_at_).count();
   if (connected_) {
-    const auto since =
+    auto since =
         last_frame_at_ && *last_frame_at_ > connected_at_ ? *last_frame_at_ : connected_at_;
+    // Heartbeats are frames: a bridge sending them is alive without its sensor (`sensor`
+    // says so), and stale only once it sends nothing.
+    if (sensor_ == SensorState::none && last_heard_at_ && *last_heard_at_ > since)
+      since = *last_heard_at_;
     status.stale = now - since > config_.stale_after;
   }
   status.reconnects = reconnects_;

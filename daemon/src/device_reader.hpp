@@ -68,9 +68,10 @@ struct DeviceStatus {
   std::string format;  // detected format once known, else the configured one
   std::string chip;
   std::optional<double> last_frame_age_s;  // seconds since the last decoded sample
-  bool stale = false;                      // connected, but no sample for stale_after
-  std::uint64_t reconnects = 0;            // successful opens after the first
-  std::optional<std::string> error;        // why it is not connected
+  // Connected, but no sample for stale_after (without a sensor: no heartbeat either).
+  bool stale = false;
+  std::uint64_t reconnects = 0;      // successful opens after the first
+  std::optional<std::string> error;  // why it is not connected
   SensorState sensor = SensorState::unknown;
   protocol::DecoderCounters counters;  // cumulative over all connections
 };

@@ -1494,8 +1494,9 @@ TEST(DeviceApi, ABinaryFrameEndingInTheSyncByteIsDecodedWithoutWaitingForMoreByt
 // A bridge whose sensor is missing sends only heartbeats (FORMAT.md): under --format auto, as
 // under binary, it is a binary bridge without its sensor, not a text device whose every line is
 // refused (a heartbeat's length byte 0x0A ends a line for the text decoders). It answers no
-// command, so only the heartbeats can decide.
-TEST(DeviceApi, ABridgeSendingOnlyHeartbeatsIsBinaryWithoutASensorUnderAuto) {
+// command, so only the heartbeats can decide. Heartbeats are frames: the bridge is alive, not
+// stale, while they come, and stale once they stop.
+TEST(DeviceApi, ABridgeSendingOnlyHeartbeatsIsBinaryWithoutASensorUnderAutoAndNotStale) {
   PtyPair pty;
   std::atomic<bool> running{true};
   std::thread heartbeats([&] {
@@ -1509,26 +1510,39 @@ TEST(DeviceApi, ABridgeSendingOnlyHeartbeatsIsBinaryWithoutASensorUnderAuto) {
   });
   auto daemon =
       start_daemon({"--device", pty.slave_path(), "--format", "auto", "--stale-after", "0.3"});
-  // Stale (no reading) and said so in the log: the point where every-line-refused would fire.
-  const bool said = wait_until(
-      [&] {
-        const std::string log = daemon->log_text();
-        return log.find(" is stale: ") != std::string::npos ||
-               log.find("every line refused") != std::string::npos;
-      },
-      20s);
+  const auto heartbeats_seen = [&] {
+    return daemon->status()["counters"]["heartbeats"].get<int>();
+  };
+  ASSERT_TRUE(wait_until(
+      [&] { return daemon->log_text().find("bridge connected, no sensor") != std::string::npos; },
+      20s))
+      << daemon->log_text();
+  // 90 more at the 10 ms pace span about three times --stale-after with no reading: past the
+  // point where stale (or every-line-refused) would be said of a device sending nothing.
+  const int first = heartbeats_seen();
+  ASSERT_TRUE(wait_until([&] { return heartbeats_seen() >= first + 90; }, 20s));
   const json status = daemon->status();
+  const std::string metrics = daemon->get("/metrics").body;
   const std::string log = daemon->log_text();
   running = false;
   heartbeats.join();
-  ASSERT_TRUE(said) << log;
+  EXPECT_EQ(log.find(" is stale: "), std::string::npos) << log;
   EXPECT_EQ(log.find("every line refused"), std::string::npos) << log;
-  EXPECT_NE(log.find("bridge connected, no sensor"), std::string::npos) << log;
   EXPECT_EQ(status["device"]["format"], "binary") << status.dump();
   EXPECT_EQ(status["device"]["sensor"], "none") << status.dump();
+  EXPECT_EQ(status["device"]["stale"], false) << status.dump();
   EXPECT_TRUE(status["device"]["error"].is_null()) << status.dump();
   EXPECT_EQ(status["counters"]["bad_lines"], 0) << status.dump();
-  EXPECT_GT(status["counters"]["heartbeats"].get<int>(), 0) << status.dump();
+  EXPECT_NE(metrics.find("\nmagcal_device_stale 0\n"), std::string::npos) << metrics;
+  EXPECT_NE(metrics.find("\nmagcal_device_no_sensor 1\n"), std::string::npos) << metrics;
+  // The heartbeats stopped: now it sends nothing, which is stale.
+  EXPECT_TRUE(wait_until(
+      [&] {
+        return daemon->status()["device"]["stale"] == true &&
+               daemon->log_text().find(" is stale: no frame for 300 ms") != std::string::npos;
+      },
+      20s))
+      << daemon->status().dump() << daemon->log_text();
 }
 
 // A bridge that answers identify and sends nothing else (its stream off): the answer, CRC-valid,
