@@ -316,8 +316,9 @@ void say_timed_out(const char* what, const RunOptions& options, const RotationEn
                what, options.timeout_s, options.until_coverage, whose, fraction, note.c_str());
 }
 
-// Why /status's `device` gives the session no samples: "" while it is connected and not stale,
-// else the state and device.error's words ("disconnected: end of file (device gone)").
+// Why /status's `device` gives the session no samples: "" while it is connected, sends readings
+// and is not stale, else the state and device.error's words ("disconnected: end of file (device
+// gone)").
 std::string device_gone(const json& device) {
   if (!device.is_object()) return "";
   const json error = device.value("error", json());
@@ -327,6 +328,10 @@ std::string device_gone(const json& device) {
     if (words.rfind("disconnected", 0) == 0) return words;
     return "disconnected" + (words.empty() ? std::string() : ": " + words);
   }
+  // Heartbeats in place of readings: the bridge is alive (not stale), its sensor is not there.
+  if (device.value("sensor", "") == "none")
+    return "without its sensor (the bridge sends heartbeats, no readings: check the sensor's "
+           "wiring)";
   if (device.value("stale", false)) {
     std::ostringstream why;
     why << "silent";

@@ -28,6 +28,7 @@
 #include "daemon_harness.hpp"
 #include "help_text.hpp"
 #include "linked_tty.hpp"
+#include "magcal/protocol/frame.h"
 #include "process_run.hpp"
 #include "rig_limits.hpp"
 #include "sim_bridge.hpp"
@@ -1518,6 +1519,46 @@ TEST_F(Rig, MagcalRunSaysASilentDeviceOnceAndWhenItSendsAgain) {
     ++said;
   EXPECT_EQ(said, 1u) << r.err;
   EXPECT_NE(r.err.find(" s of this rotation (silent (no frame for "), std::string::npos) << r.err;
+}
+
+// A bridge whose sensor goes away sends heartbeats: not silent, it is said as a bridge without
+// its sensor, and the sensor's return as the device's.
+TEST_F(Rig, MagcalRunSaysABridgeSendingHeartbeatsHasNoSensor) {
+  PtyPair pty;
+  auto daemon =
+      rig_daemon(pty.slave_path(), config(), {}, {"--format", "binary", "--stale-after", "0.5"});
+  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
+  const pid_t pid = spawn(
+      rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "600", "--quiet"}), dir_.path());
+  std::vector<std::string> seen;
+  ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
+  Bridge bridge(63);
+  bridge.send(pty, 100);
+  const fs::path err = dir_.path() / "stderr";
+  const std::string said =
+      "rotation 1: the device is without its sensor (the bridge sends "
+      "heartbeats, no readings: check the sensor's wiring)";
+  std::uint16_t next = 0;
+  ASSERT_TRUE(wait_until(
+      [&] {
+        std::vector<std::uint8_t> heartbeat(MAGCAL_FRAME_SIZE);
+        magcal_heartbeat_encode(heartbeat.data(), next++);
+        pty.write(heartbeat);
+        return read_text(err).find(said) != std::string::npos;
+      },
+      30s))
+      << read_text(err);
+  ASSERT_TRUE(wait_until(
+      [&] {
+        bridge.send(pty, 1);
+        return read_text(err).find("rotation 1: the device is back after ") != std::string::npos;
+      },
+      30s))
+      << read_text(err);
+  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, pty, seen.back())) << daemon->status().dump();
+  const RunResult r = finish(pid, dir_.path());
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(r.err.find("silent"), std::string::npos) << r.err;
 }
 
 // The options that say how to read a FILE are named as such with --daemon, not as unknown:
