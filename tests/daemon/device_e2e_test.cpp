@@ -1,6 +1,7 @@
 // The bridge's commands end to end: the real magcald, its real HTTP server, and either the
 // built-in simulator behind a pty (--device sim, which answers commands as the firmware does)
 // or the test itself playing a bridge on a pty (one that answers only what the test lets it).
+#include <grp.h>
 #include <gtest/gtest.h>
 #include <poll.h>
 #include <sys/wait.h>
@@ -1493,8 +1494,9 @@ TEST(DeviceApi, ABinaryFrameEndingInTheSyncByteIsDecodedWithoutWaitingForMoreByt
 // A bridge whose sensor is missing sends only heartbeats (FORMAT.md): under --format auto, as
 // under binary, it is a binary bridge without its sensor, not a text device whose every line is
 // refused (a heartbeat's length byte 0x0A ends a line for the text decoders). It answers no
-// command, so only the heartbeats can decide.
-TEST(DeviceApi, ABridgeSendingOnlyHeartbeatsIsBinaryWithoutASensorUnderAuto) {
+// command, so only the heartbeats can decide. Heartbeats are frames: the bridge is alive, not
+// stale, while they come, and stale once they stop.
+TEST(DeviceApi, ABridgeSendingOnlyHeartbeatsIsBinaryWithoutASensorUnderAutoAndNotStale) {
   PtyPair pty;
   std::atomic<bool> running{true};
   std::thread heartbeats([&] {
@@ -1508,26 +1510,39 @@ TEST(DeviceApi, ABridgeSendingOnlyHeartbeatsIsBinaryWithoutASensorUnderAuto) {
   });
   auto daemon =
       start_daemon({"--device", pty.slave_path(), "--format", "auto", "--stale-after", "0.3"});
-  // Stale (no reading) and said so in the log: the point where every-line-refused would fire.
-  const bool said = wait_until(
-      [&] {
-        const std::string log = daemon->log_text();
-        return log.find(" is stale: ") != std::string::npos ||
-               log.find("every line refused") != std::string::npos;
-      },
-      20s);
+  const auto heartbeats_seen = [&] {
+    return daemon->status()["counters"]["heartbeats"].get<int>();
+  };
+  ASSERT_TRUE(wait_until(
+      [&] { return daemon->log_text().find("bridge connected, no sensor") != std::string::npos; },
+      20s))
+      << daemon->log_text();
+  // 90 more at the 10 ms pace span about three times --stale-after with no reading: past the
+  // point where stale (or every-line-refused) would be said of a device sending nothing.
+  const int first = heartbeats_seen();
+  ASSERT_TRUE(wait_until([&] { return heartbeats_seen() >= first + 90; }, 20s));
   const json status = daemon->status();
+  const std::string metrics = daemon->get("/metrics").body;
   const std::string log = daemon->log_text();
   running = false;
   heartbeats.join();
-  ASSERT_TRUE(said) << log;
+  EXPECT_EQ(log.find(" is stale: "), std::string::npos) << log;
   EXPECT_EQ(log.find("every line refused"), std::string::npos) << log;
-  EXPECT_NE(log.find("bridge connected, no sensor"), std::string::npos) << log;
   EXPECT_EQ(status["device"]["format"], "binary") << status.dump();
   EXPECT_EQ(status["device"]["sensor"], "none") << status.dump();
+  EXPECT_EQ(status["device"]["stale"], false) << status.dump();
   EXPECT_TRUE(status["device"]["error"].is_null()) << status.dump();
   EXPECT_EQ(status["counters"]["bad_lines"], 0) << status.dump();
-  EXPECT_GT(status["counters"]["heartbeats"].get<int>(), 0) << status.dump();
+  EXPECT_NE(metrics.find("\nmagcal_device_stale 0\n"), std::string::npos) << metrics;
+  EXPECT_NE(metrics.find("\nmagcal_device_no_sensor 1\n"), std::string::npos) << metrics;
+  // The heartbeats stopped: now it sends nothing, which is stale.
+  EXPECT_TRUE(wait_until(
+      [&] {
+        return daemon->status()["device"]["stale"] == true &&
+               daemon->log_text().find(" is stale: no frame for 300 ms") != std::string::npos;
+      },
+      20s))
+      << daemon->status().dump() << daemon->log_text();
 }
 
 // A bridge that answers identify and sends nothing else (its stream off): the answer, CRC-valid,
@@ -1644,3 +1659,41 @@ TEST(DeviceApi, GainChangesAreTheConnectionsNewestAndNameASessionOnlyWhileOneCol
 }
 
 }  // namespace
+
+// A port the daemon's user may not open is waited for, as an absent one is, and the log and
+// device.error say what would let it: the device's group, or its mode when the group has no
+// access. Run as nobody without groups; root (CI) would open any port.
+TEST(DeviceApi, APortThatRefusesTheUserSaysWhichGroupOrModeWouldLetItOpen) {
+  const struct group* dialout = ::getgrnam("dialout");
+  ASSERT_NE(dialout, nullptr) << "Debian's dialout group";
+  struct Case {
+    mode_t mode;
+    std::string hint;
+  };
+  for (const Case& c :
+       {Case{0660,
+             "Permission denied (magcald's user needs the device's group dialout: `usermod -aG "
+             "dialout USER` and log in again, or under systemd SupplementaryGroups=dialout"},
+        Case{0600,
+             "Permission denied (its mode gives its group no read and write: a udev rule "
+             "as systemd/99-magcal.rules sets GROUP=\"dialout\", MODE=\"0660\")"}}) {
+    SCOPED_TRACE(c.mode);
+    PtyPair pty;
+    ASSERT_EQ(::chown(pty.slave_path().c_str(), 0, dialout->gr_gid), 0);
+    ASSERT_EQ(::chmod(pty.slave_path().c_str(), c.mode), 0);
+    TempDir dir("refused-port");
+    DaemonConfig config = nobody_on_sim(nobody_state_dir(dir));
+    config.args = {"--device", pty.slave_path()};
+    DaemonProcess daemon(config);
+    daemon.start();
+    ASSERT_TRUE(daemon.wait_healthy(30s)) << daemon.log_text();
+    const std::string said = "cannot open " + pty.slave_path() + ": " + c.hint;
+    EXPECT_TRUE(wait_until([&] { return daemon.log_text().find(said) != std::string::npos; }, 10s))
+        << daemon.log_text();
+    EXPECT_NE(daemon.log_text().find("; waiting for the device"), std::string::npos)
+        << daemon.log_text();
+    const json device = daemon.status()["device"];
+    EXPECT_FALSE(device["connected"].get<bool>()) << device.dump();
+    EXPECT_NE(device["error"].get<std::string>().find(c.hint), std::string::npos) << device.dump();
+  }
+}
