@@ -268,7 +268,20 @@ TEST(Commands, ARangeChangeTagsEveryFrameWithTheGainItWasMadeAt) {
     const auto ack = s.ask(Command::set_range, {gain});
     ASSERT_TRUE(ack.ok());
     s.bench.run_until_us(s.bench.rig().now_us() + 200'000);
-    s.expect_clean_stream();
+    // magcald collects in counts here, so the change stops its session rather than mix two
+    // gains (daemon/README.md): the session holds the frames before it, each the model's; all
+    // frames, both gains, are checked from the bridge's bytes below.
+    const Figures f = measure(s.bench, *s.model, 1'000'000);
+    EXPECT_EQ(f.bad_crc, 0u);
+    EXPECT_EQ(s.bench.status()["session"]["stop_reason"], "gain_changed");
+    std::vector<Triple> before_change;
+    for (const Measurement& m : s.model->measurements()) {
+      if (!m.read || !m.for_frame || m.overflow) continue;
+      if (m.gain_code == gain) break;
+      before_change.push_back({m.x, m.y, m.z});
+    }
+    EXPECT_FALSE(before_change.empty());
+    expect_same_samples(s.bench.samples(), before_change);
     // Decoded from the bridge's bytes in gauss: each frame converted by its own gain code must
     // be the model's counts over the gain the model made it at.
     protocol::DecoderOptions options;

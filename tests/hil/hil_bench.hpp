@@ -197,6 +197,7 @@ class Bench {
   }
 
   nlohmann::json counters() const { return daemon_->status()["counters"]; }
+  nlohmann::json status() const { return daemon_->status(); }
   // Every byte the bridge sent so far.
   const std::vector<std::uint8_t>& capture() const { return capture_; }
 
