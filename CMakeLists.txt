@@ -18,6 +18,11 @@ option(MAGCAL_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer
 option(MAGCAL_FUZZ "Build libFuzzer targets (needs clang)" OFF)
 option(MAGCAL_BUILD_TESTS "Build the test suite" ON)
 option(MAGCAL_BUILD_BENCH "Build the Google Benchmark programs" ON)
+# The magcal command as a static PIE where libc.a, libstdc++.a and libz.a are there (the
+# sanitizer builds, whose runtimes need the dynamic loader, keep it dynamic): a `magcal fit` of a
+# small file spent half its time in the dynamic loader (fit/README.md, "Speed"). A distribution
+# package turns it off (debian/rules), so that a zlib or glibc update reaches the program.
+option(MAGCAL_STATIC_CLI "Link the magcal command as a static PIE where it can be" ON)
 
 include(GNUInstallDirs)
 

@@ -11,7 +11,17 @@ add_library(magcal_input STATIC
 target_include_directories(magcal_input PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 # zlib: gzip-compressed sample data, from a file or stdin. magcal_protocol: a labelled line
 # ("X: 12  Y: -5  Z: 300") is read by the ascii decoder's own line parser, as magcald reads it.
+# A program whose MAGCAL_STATIC property is set (magcal as a static PIE: programs/) takes zlib's
+# archive, the others its shared library.
 find_package(ZLIB REQUIRED)
+find_library(MAGCAL_ZLIB_ARCHIVE NAMES libz.a)
+add_library(magcal_zlib INTERFACE)
+if(MAGCAL_ZLIB_ARCHIVE)
+  target_link_libraries(magcal_zlib INTERFACE
+    "$<IF:$<BOOL:$<TARGET_PROPERTY:MAGCAL_STATIC>>,${MAGCAL_ZLIB_ARCHIVE},ZLIB::ZLIB>")
+else()
+  target_link_libraries(magcal_zlib INTERFACE ZLIB::ZLIB)
+endif()
 target_link_libraries(magcal_input
   PUBLIC Eigen3::Eigen magcal_units
-  PRIVATE nlohmann_json::nlohmann_json magcal_protocol magcal_warnings ZLIB::ZLIB)
+  PRIVATE nlohmann_json::nlohmann_json magcal_protocol magcal_warnings magcal_zlib)

@@ -17,14 +17,36 @@ target_include_directories(magcal_file_samples PUBLIC ${CMAKE_CURRENT_SOURCE_DIR
 target_link_libraries(magcal_file_samples PUBLIC magcal_input magcal_fit magcal_cli
   PRIVATE magcal_warnings)
 
-# libstdc++ first in magcal's DT_NEEDED list. The dynamic loader looks a symbol up in the program,
-# then in each library in that order; libstdc++'s start-up binds ~1700 symbols of its own, and
-# with zlib ahead of it each lookup first went through zlib's hash table: 4 % of `magcal
-# --version`'s instructions. (magcald and magcal-client, whose cpp-httplib brings OpenSSL,
-# measured 1 % more instructions so, and keep the driver's order.) The sanitizers' runtimes
-# must come first themselves, so those builds keep it too.
+# magcal as a static PIE (MAGCAL_STATIC_CLI): no dynamic loader, no symbol lookups, a dozen
+# fewer pages touched; ASLR kept. Tried first: a toolchain without the static libraries, or
+# objects not compiled as PIE, leave it dynamic.
+set(MAGCAL_CLI_STATIC OFF)
+if(MAGCAL_STATIC_CLI AND MAGCAL_ZLIB_ARCHIVE AND NOT MAGCAL_SANITIZE AND NOT MAGCAL_TSAN)
+  include(CheckCXXSourceCompiles)
+  set(CMAKE_REQUIRED_LINK_OPTIONS -static-pie)
+  set(CMAKE_REQUIRED_LIBRARIES ${MAGCAL_ZLIB_ARCHIVE})
+  check_cxx_source_compiles([[
+    #include <string>
+    #include <zlib.h>
+    int main() { return std::string(zlibVersion()).empty() ? 1 : 0; }]] MAGCAL_LINKS_STATIC_PIE)
+  unset(CMAKE_REQUIRED_LINK_OPTIONS)
+  unset(CMAKE_REQUIRED_LIBRARIES)
+  if(MAGCAL_LINKS_STATIC_PIE)
+    set(MAGCAL_CLI_STATIC ON)
+  else()
+    message(STATUS "magcal is linked dynamically: no static PIE links here")
+  endif()
+endif()
+
+# Linked dynamically, libstdc++ first in magcal's DT_NEEDED list. The dynamic loader looks a
+# symbol up in the program, then in each library in that order; libstdc++'s start-up binds ~1700
+# symbols of its own, and with zlib ahead of it each lookup first went through zlib's hash
+# table: 4 % of `magcal --version`'s instructions. (magcald and magcal-client, whose cpp-httplib
+# brings OpenSSL, measured 1 % more instructions so, and keep the driver's order.) The
+# sanitizers' runtimes must come first themselves, so those builds keep it too.
 set(MAGCAL_CXX_RUNTIME_FIRST "")
-if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND NOT MAGCAL_SANITIZE AND NOT MAGCAL_TSAN)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND NOT MAGCAL_CLI_STATIC AND NOT MAGCAL_SANITIZE
+   AND NOT MAGCAL_TSAN)
   set(MAGCAL_CXX_RUNTIME_FIRST stdc++)
 endif()
 add_executable(magcal magcal_main.cpp fit_command.cpp decode_command.cpp verify_command.cpp
@@ -34,8 +56,11 @@ target_link_libraries(magcal PRIVATE ${MAGCAL_CXX_RUNTIME_FIRST} magcal_report m
   magcal_fit magcal_protocol magcal_file_samples magcal_warnings)
 target_link_libraries(magcal PRIVATE magcal_cli)
 target_link_libraries(magcal PRIVATE magcal_version)
-# What tests/rig's Tools.MagcalNeedsTheCxxRuntimeFirst holds the link to (empty: no order kept).
-if(MAGCAL_CXX_RUNTIME_FIRST)
+# What tests/rig's Tools.MagcalIsLinkedAsBuilt holds the link to (empty: no order kept).
+if(MAGCAL_CLI_STATIC)
+  set_target_properties(magcal PROPERTIES MAGCAL_STATIC ON)
+  target_link_options(magcal PRIVATE -static-pie)
+elseif(MAGCAL_CXX_RUNTIME_FIRST)
   set_target_properties(magcal PROPERTIES MAGCAL_FIRST_NEEDED libstdc++)
 endif()
 target_compile_definitions(magcal PRIVATE MAGCAL_CLIENT_FROM_BINDIR="${MAGCAL_CLIENT_FROM_BINDIR}")

@@ -31,13 +31,15 @@ target_compile_definitions(rig_fleet_e2e_test PRIVATE MAGCAL_PATH="$<TARGET_FILE
 add_dependencies(rig_fleet_e2e_test magcal)
 gtest_discover_tests(rig_fleet_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 300)
 
+set(magcal_elf -DBIN=$<TARGET_FILE:magcal>
+  -DSTATIC=$<BOOL:$<TARGET_PROPERTY:magcal,MAGCAL_STATIC>>)
 add_test(NAME Tools.MagcalFitLoadsNoHttpLibrary
-  COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:magcal> -DCHECK=no_http_libraries
+  COMMAND ${CMAKE_COMMAND} ${magcal_elf} -DCHECK=no_http_libraries
           -P ${CMAKE_CURRENT_SOURCE_DIR}/check_elf.cmake)
 add_test(NAME Tools.MagcalConstructsNoStandardStreams
-  COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:magcal> -DCHECK=no_iostream_init
+  COMMAND ${CMAKE_COMMAND} ${magcal_elf} -DCHECK=no_iostream_init
           -P ${CMAKE_CURRENT_SOURCE_DIR}/check_elf.cmake)
-add_test(NAME Tools.MagcalNeedsTheCxxRuntimeFirst
-  COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:magcal> -DCHECK=first_needed
+add_test(NAME Tools.MagcalIsLinkedAsBuilt
+  COMMAND ${CMAKE_COMMAND} ${magcal_elf} -DCHECK=linkage
           -DFIRST=$<TARGET_PROPERTY:magcal,MAGCAL_FIRST_NEEDED>
           -P ${CMAKE_CURRENT_SOURCE_DIR}/check_elf.cmake)
