@@ -141,17 +141,22 @@ class NoiseRootSearch {
   NoiseRootSearch(const Square<N>& c0, const Square<N>& c1, const Square<N>& c2)
       : c0_(c0), c1_(c1), c2_(c2), norm0_(c0.norm()), norm1_(c1.norm()), norm2_(c2.norm()) {}
 
-  // For the bracketing steps, which use the sign alone: lambda_at(s), or, without a solve, a
-  // positive lower bound of it when one decides. By Weyl's inequality lambda_min(Psi(s)) >=
-  // lambda_min(Psi(0)) - |s c1 + s^2 c2|_2, which the Frobenius norms bound; the margin, 1e-10 of
-  // the matrices' size (a million times the unit roundoff), covers the rounding of Psi(s) and
-  // the solver's backward error at both points, so a step decided so is one whose solve would
-  // have given lambda > 0. Most of the upward scan's steps lie that far below the root.
-  std::optional<double> sign_at(double s, double at_zero) const {
+  // For the bracketing steps, which use the sign alone: whether lambda_min(Psi(s)) > 0; nullopt
+  // when Psi(s) is not finite. By Weyl's inequality lambda_min(Psi(s)) >= lambda_min(Psi(0)) -
+  // |s c1 + s^2 c2|_2, which the Frobenius norms bound; the margin, 1e-10 of the matrices' size
+  // (a million times the unit roundoff), covers the rounding of Psi(s) and the solver's backward
+  // error at both points, so a step decided so is one whose solve would have said > 0. Most of
+  // the upward scan's steps lie that far below the root. Else a Cholesky factorisation decides:
+  // it exists exactly when the matrix is positive definite, and it is backward stable, so it
+  // agrees with the eigenvalue's sign wherever |lambda_min| is above rounding (~1e-15 |Psi|),
+  // which no solve resolves, at a small part of an eigendecomposition's cost.
+  std::optional<bool> positive_at(double s, double at_zero) const {
     const double shift = s * norm1_ + (s * s) * norm2_;
     const double margin = 1e-10 * (norm0_ + shift);
-    if (std::isfinite(shift) && at_zero - shift > margin) return at_zero - shift;
-    return lambda_at(s);
+    if (std::isfinite(shift) && at_zero - shift > margin) return true;
+    const Square<N> psi = c0_ + s * c1_ + (s * s) * c2_;
+    if (!psi.allFinite()) return std::nullopt;
+    return Eigen::LLT<Square<N>>(psi).info() == Eigen::Success;
   }
 
   EigenAtNoise<N> at(double s) const {
@@ -166,7 +171,7 @@ class NoiseRootSearch {
     return out;
   }
 
-  // lambda_min(Psi(s)) alone, for the steps that only bracket the root: without the
+  // lambda_min(Psi(s)) alone, for Psi(0)'s, which sets the Weyl bound: without the
   // eigenvectors the solver skips accumulating its rotations, and the eigenvalues it finds are
   // the same (the same rotations of the same diagonal). nullopt when the solver fails.
   std::optional<double> lambda_at(double s) const {
@@ -251,19 +256,19 @@ AlsOutcome solve_in_basis(const ScatterPolynomial& full, std::optional<double> n
     if (noise_hint && *noise_hint > 0 && *noise_hint < kMaxNoiseVariance) {
       double guess_lo = *noise_hint * 0.5;
       double guess_hi = *noise_hint * 2.0;
-      std::optional<double> e_lo = search.sign_at(guess_lo, *at_zero);
-      while (e_lo && *e_lo <= 0 && guess_lo > 1e-300) {
+      std::optional<bool> lo_positive = search.positive_at(guess_lo, *at_zero);
+      while (lo_positive && !*lo_positive && guess_lo > 1e-300) {
         guess_hi = guess_lo;
         guess_lo *= 0.25;
-        e_lo = search.sign_at(guess_lo, *at_zero);
+        lo_positive = search.positive_at(guess_lo, *at_zero);
       }
-      std::optional<double> e_hi = search.sign_at(guess_hi, *at_zero);
-      while (e_hi && *e_hi > 0 && guess_hi < kMaxNoiseVariance) {
+      std::optional<bool> hi_positive = search.positive_at(guess_hi, *at_zero);
+      while (hi_positive && *hi_positive && guess_hi < kMaxNoiseVariance) {
         guess_lo = guess_hi;
         guess_hi *= 4;
-        e_hi = search.sign_at(guess_hi, *at_zero);
+        hi_positive = search.positive_at(guess_hi, *at_zero);
       }
-      if (e_lo && e_hi && *e_lo > 0 && *e_hi <= 0) {
+      if (lo_positive && hi_positive && *lo_positive && !*hi_positive) {
         lo = guess_lo;
         hi = guess_hi;
         bracketed = true;
@@ -273,12 +278,12 @@ AlsOutcome solve_in_basis(const ScatterPolynomial& full, std::optional<double> n
       // Scan upward in steps of sqrt(10) so that the first (smallest) root is bracketed.
       double s = 1e-14;
       while (s <= kMaxNoiseVariance) {
-        const std::optional<double> e = search.sign_at(s, *at_zero);
-        if (!e) {
+        const std::optional<bool> positive = search.positive_at(s, *at_zero);
+        if (!positive) {
           outcome.failure = AlsFailure::eigen_failure;
           return outcome;
         }
-        if (*e <= 0) {
+        if (!*positive) {
           hi = s;
           bracketed = true;
           break;
