@@ -139,22 +139,15 @@ template <int N>
 class NoiseRootSearch {
  public:
   NoiseRootSearch(const Square<N>& c0, const Square<N>& c1, const Square<N>& c2)
-      : c0_(c0), c1_(c1), c2_(c2), norm0_(c0.norm()), norm1_(c1.norm()), norm2_(c2.norm()) {}
+      : c0_(c0), c1_(c1), c2_(c2) {}
 
-  // For the bracketing steps, which use the sign alone: whether lambda_min(Psi(s)) > 0; nullopt
-  // when Psi(s) is not finite. By Weyl's inequality lambda_min(Psi(s)) >= lambda_min(Psi(0)) -
-  // |s c1 + s^2 c2|_2, which the Frobenius norms bound; the margin, 1e-10 of the matrices' size
-  // (a million times the unit roundoff), covers the rounding of Psi(s) and the solver's backward
-  // error at both points, so a step decided so is one whose solve would have said > 0. Most of
-  // the upward scan's steps lie that far below the root. Else a Cholesky factorisation decides:
-  // it exists exactly when the matrix is positive definite, and it is backward stable, so it
-  // agrees with the eigenvalue's sign wherever |lambda_min| is above rounding (~1e-15 |Psi|),
-  // which no solve resolves, at a small part of an eigendecomposition's cost.
-  std::optional<bool> positive_at(double s, double at_zero) const {
-    const double shift = s * norm1_ + (s * s) * norm2_;
-    const double margin = 1e-10 * (norm0_ + shift);
-    if (std::isfinite(shift) && at_zero - shift > margin) return true;
-    const Square<N> psi = c0_ + s * c1_ + (s * s) * c2_;
+  // For the steps that use the sign alone: whether lambda_min(Psi(s)) > floor; nullopt when
+  // Psi(s) is not finite. A Cholesky factorisation of Psi(s) - floor I decides: it exists exactly
+  // when that matrix is positive definite, and it is backward stable, so it agrees with the
+  // eigenvalue's sign wherever lambda_min - floor is above rounding (~1e-15 |Psi|), which no
+  // eigensolve resolves either, at a small part of an eigendecomposition's cost.
+  std::optional<bool> positive_at(double s, double floor = 0) const {
+    const Square<N> psi = c0_ + s * c1_ + (s * s) * c2_ - floor * Square<N>::Identity();
     if (!psi.allFinite()) return std::nullopt;
     return Eigen::LLT<Square<N>>(psi).info() == Eigen::Success;
   }
@@ -171,21 +164,8 @@ class NoiseRootSearch {
     return out;
   }
 
-  // lambda_min(Psi(s)) alone, for Psi(0)'s, which sets the Weyl bound: without the
-  // eigenvectors the solver skips accumulating its rotations, and the eigenvalues it finds are
-  // the same (the same rotations of the same diagonal). nullopt when the solver fails.
-  std::optional<double> lambda_at(double s) const {
-    const Square<N> psi = c0_ + s * c1_ + (s * s) * c2_;
-    const Eigen::SelfAdjointEigenSolver<Square<N>> solver(psi, Eigen::EigenvaluesOnly);
-    if (solver.info() != Eigen::Success || !std::isfinite(solver.eigenvalues()(0))) {
-      return std::nullopt;
-    }
-    return solver.eigenvalues()(0);
-  }
-
  private:
   Square<N> c0_, c1_, c2_;
-  double norm0_, norm1_, norm2_;  // Frobenius
 };
 
 }  // namespace
@@ -241,14 +221,14 @@ AlsOutcome solve_in_basis(const ScatterPolynomial& full, std::optional<double> n
   // mean noise larger than the field itself: no such root is physical.
   constexpr double kMaxNoiseVariance = 1.0;
 
-  const std::optional<double> at_zero = search.lambda_at(0);
-  if (!at_zero) {
+  const std::optional<bool> noisy = search.positive_at(0, zero_tolerance);
+  if (!noisy) {
     outcome.failure = AlsFailure::eigen_failure;
     return outcome;
   }
   double root = 0;
   EigenAtNoise<N> at_root;
-  if (*at_zero > zero_tolerance) {
+  if (*noisy) {
     // Bracket the smallest root: lo has lambda > 0, hi has lambda <= 0.
     double lo = 0;
     double hi = 0;
@@ -256,17 +236,17 @@ AlsOutcome solve_in_basis(const ScatterPolynomial& full, std::optional<double> n
     if (noise_hint && *noise_hint > 0 && *noise_hint < kMaxNoiseVariance) {
       double guess_lo = *noise_hint * 0.5;
       double guess_hi = *noise_hint * 2.0;
-      std::optional<bool> lo_positive = search.positive_at(guess_lo, *at_zero);
+      std::optional<bool> lo_positive = search.positive_at(guess_lo);
       while (lo_positive && !*lo_positive && guess_lo > 1e-300) {
         guess_hi = guess_lo;
         guess_lo *= 0.25;
-        lo_positive = search.positive_at(guess_lo, *at_zero);
+        lo_positive = search.positive_at(guess_lo);
       }
-      std::optional<bool> hi_positive = search.positive_at(guess_hi, *at_zero);
+      std::optional<bool> hi_positive = search.positive_at(guess_hi);
       while (hi_positive && *hi_positive && guess_hi < kMaxNoiseVariance) {
         guess_lo = guess_hi;
         guess_hi *= 4;
-        hi_positive = search.positive_at(guess_hi, *at_zero);
+        hi_positive = search.positive_at(guess_hi);
       }
       if (lo_positive && hi_positive && *lo_positive && !*hi_positive) {
         lo = guess_lo;
@@ -278,7 +258,7 @@ AlsOutcome solve_in_basis(const ScatterPolynomial& full, std::optional<double> n
       // Scan upward in steps of sqrt(10) so that the first (smallest) root is bracketed.
       double s = 1e-14;
       while (s <= kMaxNoiseVariance) {
-        const std::optional<bool> positive = search.positive_at(s, *at_zero);
+        const std::optional<bool> positive = search.positive_at(s);
         if (!positive) {
           outcome.failure = AlsFailure::eigen_failure;
           return outcome;
