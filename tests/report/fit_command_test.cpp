@@ -860,9 +860,11 @@ TEST_F(FitCommand, APriorsResultHasItsModelAndRefusesTheOptionsItDecides) {
   }
 }
 
-// The ck-explorer capture (gauss) with its magnetometer columns times `factor`: the same
-// rotation in mG (1000) or uT (100).
-std::string scaled_ck_explorer(double factor) {
+// The ck-explorer capture (gauss) with its magnetometer columns m written as factor * m + shift:
+// the same rotation in another unit (factor 1000: mG, 100: uT), or with its hard iron moved by
+// `shift` gauss (the same unit after a magnet came near it, or another unit of the same kind).
+std::string mapped_ck_explorer(double factor,
+                               const Eigen::Vector3d& shift = Eigen::Vector3d::Zero()) {
   std::istringstream in(slurp(kCkExplorer));
   std::string line;
   std::getline(in, line);
@@ -873,7 +875,8 @@ std::string scaled_ck_explorer(double factor) {
     for (std::string field; std::getline(fields, field, ',');) v.push_back(std::stod(field));
     char text[160];
     std::snprintf(text, sizeof text, "%.6g,%.6g,%.6g,%.6f,%.6f,%.6f\n", v.at(0), v.at(1), v.at(2),
-                  v.at(3) * factor, v.at(4) * factor, v.at(5) * factor);
+                  factor * v.at(3) + shift.x(), factor * v.at(4) + shift.y(),
+                  factor * v.at(5) + shift.z());
     out += text;
   }
   return out;
@@ -885,7 +888,7 @@ std::string scaled_ck_explorer(double factor) {
 TEST_F(FitCommand, VerifyOfSamplesInAnotherUnitFailsNamingTheUnitsUnlessTold) {
   const fs::path result = ck_explorer_result("gauss");
   ASSERT_FALSE(result.empty());
-  const fs::path in_ut = write_file("in-ut.csv", scaled_ck_explorer(100));
+  const fs::path in_ut = write_file("in-ut.csv", mapped_ck_explorer(100));
 
   const RunResult same = run_tool("verify", {"--calibration", result.string(), kCkExplorer});
   ASSERT_EQ(same.exit_status, 0) << same.err;
@@ -911,25 +914,6 @@ TEST_F(FitCommand, VerifyOfSamplesInAnotherUnitFailsNamingTheUnitsUnlessTold) {
   }
 }
 
-// The ck-explorer capture (gauss) with its hard iron moved by `shift_x` gauss along x: the same
-// unit after a magnet came near it, or another unit of the same kind.
-std::string shifted_ck_explorer(double shift_x) {
-  std::istringstream in(slurp(kCkExplorer));
-  std::string line;
-  std::getline(in, line);
-  std::string out = line + "\n";
-  while (std::getline(in, line)) {
-    std::vector<double> v;
-    std::istringstream fields(line);
-    for (std::string field; std::getline(fields, field, ',');) v.push_back(std::stod(field));
-    char text[160];
-    std::snprintf(text, sizeof text, "%.6g,%.6g,%.6g,%.6f,%.6f,%.6f\n", v.at(0), v.at(1), v.at(2),
-                  v.at(3) + shift_x, v.at(4), v.at(5));
-    out += text;
-  }
-  return out;
-}
-
 // Without --accept a verification is still judged: calibrated samples whose sphere sits a whole
 // field off the origin (the hard iron moved by the field's size) are not verified, exit 4, with
 // the default limits' checks in the JSON and on stderr what is off and what to do. --accept
@@ -941,7 +925,7 @@ TEST_F(FitCommand, VerifyWithoutAcceptFailsACalibrationFarOffTheUnitSphere) {
   ASSERT_EQ(same.exit_status, 0) << same.err;
   EXPECT_TRUE(json::parse(same.out).at("acceptance").at("pass").get<bool>());
 
-  const fs::path moved = write_file("moved.csv", shifted_ck_explorer(0.3));
+  const fs::path moved = write_file("moved.csv", mapped_ck_explorer(1, {0.3, 0, 0}));
   const RunResult off = run_tool("verify", {"--calibration", result.string(), moved.string()});
   EXPECT_EQ(off.exit_status, 4) << off.err;
   const json o = json::parse(off.out);
@@ -1013,7 +997,7 @@ TEST_F(FitCommand, VerifyWithoutAcceptPassesARightCalibrationOnASmallTurn) {
 TEST_F(FitCommand, VerifyOfConvertedSamplesThatMismatchDoesNotAskForTheirUnit) {
   const fs::path result = ck_explorer_result("gauss");
   ASSERT_FALSE(result.empty());
-  const fs::path in_ut = write_file("in-ut.csv", scaled_ck_explorer(100));
+  const fs::path in_ut = write_file("in-ut.csv", mapped_ck_explorer(100));
   const RunResult r =
       run_tool("verify", {"--calibration", result.string(), "--units", "mG", in_ut.string()});
   EXPECT_EQ(r.exit_status, 4) << r.err;
@@ -1032,7 +1016,7 @@ TEST_F(FitCommand, APriorInAnotherUnitConvertsTheSamplesOrSaysToGiveTheirUnit) {
   const RunResult full = run({"--units", "gauss", kCkExplorer});
   ASSERT_EQ(full.exit_status, 0) << full.err;
   const fs::path prior = write_file("prior.json", full.out);
-  const fs::path in_ut = write_file("in-ut.csv", scaled_ck_explorer(100));
+  const fs::path in_ut = write_file("in-ut.csv", mapped_ck_explorer(100));
   const RunResult told = run({"--prior", prior.string(), "--units", "uT", in_ut.string()});
   ASSERT_EQ(told.exit_status, 0) << told.err;
   const json t = json::parse(told.out);
@@ -1061,7 +1045,7 @@ TEST_F(FitCommand, APriorInAnotherUnitConvertsTheSamplesOrSaysToGiveTheirUnit) {
 TEST_F(FitCommand, VerifyRefusesASampleItsConversionWouldMakeInfinite) {
   const fs::path result = ck_explorer_result("mG");
   ASSERT_FALSE(result.empty());
-  const fs::path huge = write_file("huge.csv", scaled_ck_explorer(1) + "0,0,0,1e308,0,0\n");
+  const fs::path huge = write_file("huge.csv", mapped_ck_explorer(1) + "0,0,0,1e308,0,0\n");
   const RunResult r =
       run_tool("verify", {"--calibration", result.string(), "--units", "gauss", huge.string()});
   EXPECT_EQ(r.exit_status, 2) << r.err;
