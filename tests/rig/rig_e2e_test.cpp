@@ -868,26 +868,46 @@ bool turn_until_stopped(const DaemonProcess& daemon, Bridge& bridge, PtyPair& pt
       60s);
 }
 
-// A `magcal run --verify` whose bridge is the test: the daemon reads binary frames from `pty`,
-// which the test writes with the bridges it chooses, rotation by rotation.
-struct BridgedVerifyRun {
+// A `magcal run` whose bridge is the test: the daemon reads binary frames from `pty`, which the
+// test writes with the bridges it chooses, rotation by rotation.
+struct BridgedRun {
   PtyPair pty;
   std::unique_ptr<DaemonProcess> daemon;
   pid_t pid = -1;                 // the run, for finish()
-  std::vector<std::string> seen;  // the run's sessions, the calibration rotation's first
+  std::vector<std::string> seen;  // the run's sessions, in the order they started
 };
 
-// Starts `rig`'s daemon and run and turns the calibration rotation with `calibration` until it
-// stops at its coverage target; returns once the verification rotation is collecting, for the
-// test to turn as it means to.
-void start_bridged_verify_run(BridgedVerifyRun& rig, Bridge& calibration, const fs::path& config,
-                              const fs::path& scratch) {
-  rig.daemon = rig_daemon(rig.pty.slave_path(), config, {}, {"--format", "binary"});
+// Starts `rig`'s daemon on its pty with `daemon_options`, and a run with `run_options` to
+// coverage 0.8 whose timeout is far beyond the test: only the frames the test sends end a
+// rotation, whatever the machine's load. Returns once the run's first session is collecting.
+void start_bridged_run(BridgedRun& rig, const fs::path& config, const fs::path& scratch,
+                       const std::vector<std::string>& daemon_options = {},
+                       const std::vector<std::string>& run_options = {}) {
+  std::vector<std::string> daemon_args = {"--format", "binary"};
+  daemon_args.insert(daemon_args.end(), daemon_options.begin(), daemon_options.end());
+  rig.daemon = rig_daemon(rig.pty.slave_path(), config, {}, daemon_args);
   ASSERT_TRUE(wait_until([&] { return connected(*rig.daemon); }, 10s)) << rig.daemon->log_text();
-  rig.pid = spawn(
-      rig_run(*rig.daemon, {"--verify", "--until-coverage", "0.8", "--timeout", "600", "--quiet"}),
-      scratch);
+  std::vector<std::string> run_args = {"--until-coverage", "0.8", "--timeout", "600", "--quiet"};
+  run_args.insert(run_args.end(), run_options.begin(), run_options.end());
+  rig.pid = spawn(rig_run(*rig.daemon, run_args), scratch);
   ASSERT_FALSE(wait_for_new_session(*rig.daemon, rig.seen).empty()) << rig.daemon->log_text();
+}
+
+// Starts a bridged run whose daemon calls the device stale after half a second without a frame,
+// so a silence is soon said, and sends `bridge`'s first 100 frames of the first rotation; what
+// the bridge sends next is the test's.
+void start_bridged_run_quick_to_stale(BridgedRun& rig, Bridge& bridge, const fs::path& config,
+                                      const fs::path& scratch) {
+  ASSERT_NO_FATAL_FAILURE(start_bridged_run(rig, config, scratch, {"--stale-after", "0.5"}));
+  bridge.send(rig.pty, 100);
+}
+
+// Starts a bridged `magcal run --verify` and turns its calibration rotation with `calibration`
+// until it stops at its coverage target; returns once the verification rotation is collecting,
+// for the test to turn as it means to.
+void start_bridged_verify_run(BridgedRun& rig, Bridge& calibration, const fs::path& config,
+                              const fs::path& scratch) {
+  ASSERT_NO_FATAL_FAILURE(start_bridged_run(rig, config, scratch, {}, {"--verify"}));
   ASSERT_TRUE(turn_until_stopped(*rig.daemon, calibration, rig.pty, rig.seen.back()))
       << rig.daemon->status().dump();
   ASSERT_FALSE(wait_for_new_session(*rig.daemon, rig.seen).empty()) << rig.daemon->log_text();
@@ -1121,7 +1141,7 @@ TEST_F(Rig, MagcalRunDoesNotPassARotationAnotherClientStoppedAndTurnsTheUnitAgai
 // second rotation whatever the machine's load, and the test checks that it was.
 TEST_F(Rig, MagcalRunVerifiesItsOwnFitNotOneAnotherClientMadeMeanwhile) {
   Bridge bridge(43);  // both rotations
-  BridgedVerifyRun rig;
+  BridgedRun rig;
   ASSERT_NO_FATAL_FAILURE(start_bridged_verify_run(rig, bridge, config(), dir_.path()));
   const auto& daemon = rig.daemon;
   const std::vector<std::string>& seen = rig.seen;
@@ -1407,7 +1427,7 @@ TEST_F(Rig, MagcalRunVerifyFailsAFieldMismatchEvenWithoutLimits) {
   weak_options.format = magcal::protocol::Format::binary;
   weak_options.truth.field_ut = 16;
   Bridge weak(weak_options);
-  BridgedVerifyRun rig;
+  BridgedRun rig;
   ASSERT_NO_FATAL_FAILURE(start_bridged_verify_run(rig, unit, config(), dir_.path()));
   const auto& daemon = rig.daemon;
   const std::vector<std::string>& seen = rig.seen;
@@ -1585,16 +1605,9 @@ TEST_F(Rig, MagcalRunSaysAnUnpluggedDeviceAtOnceWaitsForItAndSaysHowLongItWasGon
 // A bridge plugged in but silent (stale): said once, not at every poll as its age grows, and
 // its return is said too.
 TEST_F(Rig, MagcalRunSaysASilentDeviceOnceAndWhenItSendsAgain) {
-  PtyPair pty;
-  auto daemon =
-      rig_daemon(pty.slave_path(), config(), {}, {"--format", "binary", "--stale-after", "0.5"});
-  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
-  const pid_t pid = spawn(
-      rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "600", "--quiet"}), dir_.path());
-  std::vector<std::string> seen;
-  ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
   Bridge bridge(62);
-  bridge.send(pty, 100);
+  BridgedRun rig;
+  ASSERT_NO_FATAL_FAILURE(start_bridged_run_quick_to_stale(rig, bridge, config(), dir_.path()));
   const fs::path err = dir_.path() / "stderr";
   const std::string silent = "rotation 1: the device is silent (no frame for ";
   ASSERT_TRUE(wait_until([&] { return read_text(err).find(silent) != std::string::npos; }, 30s))
@@ -1602,19 +1615,20 @@ TEST_F(Rig, MagcalRunSaysASilentDeviceOnceAndWhenItSendsAgain) {
   // Stale for a while longer: its age grows, and is not said again.
   ASSERT_TRUE(wait_until(
       [&] {
-        const json age = daemon->status()["device"]["last_frame_age_s"];
+        const json age = rig.daemon->status()["device"]["last_frame_age_s"];
         return age.is_number() && age.get<double>() > 2.0;
       },
       30s));
   ASSERT_TRUE(wait_until(
       [&] {
-        bridge.send(pty, 1);
+        bridge.send(rig.pty, 1);
         return read_text(err).find("rotation 1: the device is back after ") != std::string::npos;
       },
       30s))
       << read_text(err);
-  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, pty, seen.back())) << daemon->status().dump();
-  const RunResult r = finish(pid, dir_.path());
+  ASSERT_TRUE(turn_until_stopped(*rig.daemon, bridge, rig.pty, rig.seen.back()))
+      << rig.daemon->status().dump();
+  const RunResult r = finish(rig.pid, dir_.path());
   EXPECT_EQ(r.exit_code, 0) << r.err;
   std::size_t said = 0;
   for (std::size_t at = r.err.find(silent); at != std::string::npos;
@@ -1627,16 +1641,9 @@ TEST_F(Rig, MagcalRunSaysASilentDeviceOnceAndWhenItSendsAgain) {
 // A bridge whose sensor goes away sends heartbeats: not silent, it is said as a bridge without
 // its sensor, and the sensor's return as the device's.
 TEST_F(Rig, MagcalRunSaysABridgeSendingHeartbeatsHasNoSensor) {
-  PtyPair pty;
-  auto daemon =
-      rig_daemon(pty.slave_path(), config(), {}, {"--format", "binary", "--stale-after", "0.5"});
-  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
-  const pid_t pid = spawn(
-      rig_run(*daemon, {"--until-coverage", "0.8", "--timeout", "600", "--quiet"}), dir_.path());
-  std::vector<std::string> seen;
-  ASSERT_FALSE(wait_for_new_session(*daemon, seen).empty()) << daemon->log_text();
   Bridge bridge(63);
-  bridge.send(pty, 100);
+  BridgedRun rig;
+  ASSERT_NO_FATAL_FAILURE(start_bridged_run_quick_to_stale(rig, bridge, config(), dir_.path()));
   const fs::path err = dir_.path() / "stderr";
   const std::string said =
       "rotation 1: the device is without its sensor (the bridge sends "
@@ -1646,20 +1653,21 @@ TEST_F(Rig, MagcalRunSaysABridgeSendingHeartbeatsHasNoSensor) {
       [&] {
         std::vector<std::uint8_t> heartbeat(MAGCAL_FRAME_SIZE);
         magcal_heartbeat_encode(heartbeat.data(), next++);
-        pty.write(heartbeat);
+        rig.pty.write(heartbeat);
         return read_text(err).find(said) != std::string::npos;
       },
       30s))
       << read_text(err);
   ASSERT_TRUE(wait_until(
       [&] {
-        bridge.send(pty, 1);
+        bridge.send(rig.pty, 1);
         return read_text(err).find("rotation 1: the device is back after ") != std::string::npos;
       },
       30s))
       << read_text(err);
-  ASSERT_TRUE(turn_until_stopped(*daemon, bridge, pty, seen.back())) << daemon->status().dump();
-  const RunResult r = finish(pid, dir_.path());
+  ASSERT_TRUE(turn_until_stopped(*rig.daemon, bridge, rig.pty, rig.seen.back()))
+      << rig.daemon->status().dump();
+  const RunResult r = finish(rig.pid, dir_.path());
   EXPECT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(r.err.find("silent"), std::string::npos) << r.err;
 }
