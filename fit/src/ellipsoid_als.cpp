@@ -205,9 +205,19 @@ AlsOutcome solve_in_basis(const ScatterPolynomial& full, std::optional<double> n
   constexpr int N = kModelTerms<M>;
   AlsOutcome outcome;
   const auto basis = model_basis<M>();
-  const Square<N> c0 = basis.transpose() * full.c0 * basis;
-  const Square<N> c1 = basis.transpose() * full.c1 * basis;
-  const Square<N> c2 = basis.transpose() * full.c2 * basis;
+  // The full model's basis is diagonal: its rows and columns scaled, the product's bits (one
+  // non-zero term an entry), without the blocked product, which at this size spent ten times
+  // the arithmetic packing its operands (a fifth of a 200-line fit's instructions).
+  const auto project = [&basis](const Square<kQuadricTerms>& c) -> Square<N> {
+    if constexpr (M == Model::full) {
+      return basis.diagonal().asDiagonal() * c * basis.diagonal().asDiagonal();
+    } else {
+      return basis.transpose() * c * basis;
+    }
+  };
+  const Square<N> c0 = project(full.c0);
+  const Square<N> c1 = project(full.c1);
+  const Square<N> c2 = project(full.c2);
   const NoiseRootSearch<N> search(c0, c1, c2);
 
   // Psi(0) is positive semi-definite; its largest eigenvalue sets the scale of "zero".
