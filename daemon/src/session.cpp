@@ -6,6 +6,7 @@
 #include <type_traits>
 
 #include "magcal/fit/fit.hpp"
+#include "magcal/protocol/command.hpp"
 #include "magcal/units.hpp"
 #include "utc_time.hpp"
 
@@ -124,6 +125,17 @@ std::size_t Session::samples_of_its_chip(std::span<const protocol::Sample> batch
 
 void Session::adopt_gain(std::span<const protocol::Sample> batch) {
   if (sample_count == 0 && !batch.empty()) gain_code = batch.front().gain_code;
+}
+
+bool Session::joined_at_gains(std::span<const protocol::Sample> batch, std::size_t taken) {
+  if (!gain_code) return false;
+  for (const protocol::Sample& sample : batch.first(std::min(taken, batch.size()))) {
+    if (sample.gain_code && sample.gain_code != gain_code) {
+      gain_code.reset();
+      return true;
+    }
+  }
+  return false;
 }
 
 std::size_t Session::samples_of_its_gain(std::span<const protocol::Sample> batch) const {
@@ -261,6 +273,7 @@ json Session::to_json() const {
       {"chip", chip.empty() ? json(nullptr) : json(chip)},
       {"chip_source", chip_source ? json(to_string(*chip_source)) : json(nullptr)},
       {"units", units.empty() ? json(nullptr) : json(units)},
+      {"gain_code", optional_json(gain_code)},
   };
 }
 
@@ -317,6 +330,18 @@ SessionFromJson Session::from_json(const json& saved) {
     s.chip_source =
         recorded_chip_source(string_field(saved, "chip_source"), tells_default_chip(saved));
   s.units = string_field(saved, "units");
+  // Absent in a file saved before it was recorded: the gain is unknown.
+  if (const auto gain = saved.find("gain_code"); gain != saved.end() && !gain->is_null()) {
+    const auto chip = protocol::parse_chip(s.chip);
+    const auto codes = chip ? protocol::supported_gain_codes(*chip) : std::vector<unsigned>{};
+    if (gain->is_number_unsigned() &&
+        std::find(codes.begin(), codes.end(), gain->get<std::uint64_t>()) != codes.end())
+      s.gain_code = static_cast<std::uint8_t>(gain->get<std::uint64_t>());
+    else
+      read.ignored.push_back("gain_code " + gain->dump() + " is no gain code of " +
+                             (s.chip.empty() ? std::string("its chip (none)") : s.chip) +
+                             "; loaded as null");
+  }
   s.sample_count = optional_field<std::uint64_t>(saved, "samples").value_or(0);
   if (const auto record = saved.find("unwritten_samples");
       record != saved.end() && !record->is_null()) {

@@ -164,6 +164,9 @@ class Session {
   // gains lie on no one ellipsoid (other units convert each frame by its own gain). The first
   // frame's gain code is the session's; text lines carry none.
   void adopt_gain(std::span<const protocol::Sample> batch);
+  // `batch`'s first `taken` samples joined the session: in a physical unit a frame at another
+  // gain than gain_code leaves the session of no one gain. True when gain_code changed.
+  bool joined_at_gains(std::span<const protocol::Sample> batch, std::size_t taken);
   // How many of `batch`'s first samples may join the session by their gain: all but in
   // counts, where a frame at another gain code than the session's (a replugged bridge back at
   // its default range, /device/config) and the rest must not be added.
@@ -220,7 +223,10 @@ class Session {
   // The session's samples name their chip (binary frames), as its first did. In memory only: a
   // session read back from disk never collects again.
   bool chip_named_by_samples = false;
-  // The gain code of the session's first frame (samples_of_its_gain). In memory only, as above.
+  // The gain code every sample of the session was taken at (samples_of_its_gain), kept in
+  // session.json: in counts its first frame's; nullopt for text lines, before the first frame,
+  // in a physical unit once a frame at another came (each converted by its own), and for a
+  // session saved before it was recorded.
   std::optional<std::uint8_t> gain_code;
 
   std::uint64_t sample_count = 0;  // authoritative (old sessions release their samples)

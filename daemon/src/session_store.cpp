@@ -309,15 +309,16 @@ void SessionStore::add_samples_locked(Stored& s, const std::vector<protocol::Sam
   const std::size_t of_its_chip = s.samples_of_its_chip(samples);
   const std::size_t of_its_gain = s.samples_of_its_gain(samples);
   const std::size_t taken = std::min(of_its_chip, of_its_gain);
-  const bool first_samples = s.sample_count == 0;
+  const std::uint64_t count_before = s.sample_count;
   const auto stop_reason =
       s.add(std::span(samples).first(taken), now, [&](const Eigen::Vector3d& value) {
         storage::append_sample_line(s.pending, value);
         ++samples_total_;
       });
-  // session.json gets the first sample's time now: a daemon that dies later is recovered with
-  // the rate measured from it.
-  if (first_samples && s.sample_count > 0) changed_locked(s);
+  // session.json gets the first sample's time (and gain) now: a daemon that dies later is
+  // recovered with the rate measured from it, and with the gain its samples were taken at.
+  const auto added = static_cast<std::size_t>(s.sample_count - count_before);
+  if ((count_before == 0 && added > 0) || s.joined_at_gains(samples, added)) changed_locked(s);
   if (stop_reason) {
     stop_locked(s, *stop_reason);
   } else if (of_its_gain < of_its_chip) {

@@ -1529,16 +1529,19 @@ TEST(SessionStore, InCountsFramesAtAnotherGainStopTheSessionUnmixed) {
   EXPECT_EQ(session["state"], "stopped");
   EXPECT_EQ(session["stop_reason"], "gain_changed");
   EXPECT_EQ(session["samples"], 75);
+  EXPECT_EQ(session["gain_code"], 5) << "the gain of every sample it holds";
   EXPECT_EQ(csv_rows(dir.path(), session), 75u);
 
   StartRequest microtesla = counts;
   microtesla.units = "uT";
   ASSERT_TRUE(store.start(microtesla));
   store.add_samples(at_gain(5, 60), magcal::Unit::microtesla, now());
+  EXPECT_EQ(store.current_session_json()["gain_code"], 5);
   store.add_samples(at_gain(1, 60), magcal::Unit::microtesla, now());
   session = store.current_session_json();
   EXPECT_EQ(session["state"], "collecting") << "uT samples of two gains are one field's";
   EXPECT_EQ(session["samples"], 120);
+  EXPECT_TRUE(session["gain_code"].is_null()) << "of no one gain: " << session.dump();
 }
 
 // Once a fit's coverage is the session's, the session shows that figure as it is — later
@@ -1673,6 +1676,7 @@ void expect_same_session(const Session& back, const Session& s) {
   EXPECT_EQ(back.chip, s.chip);
   EXPECT_EQ(back.chip_source, s.chip_source);
   EXPECT_EQ(back.units, s.units);
+  EXPECT_EQ(back.gain_code, s.gain_code);
   EXPECT_EQ(back.sample_count, s.sample_count);
   EXPECT_EQ(back.unwritten, s.unwritten);
   EXPECT_EQ(back.hit, s.hit);
@@ -1701,6 +1705,7 @@ TEST(Session, FromJsonReadsBackEveryFieldToFileJsonWrote) {
   s.bridge = {{"path", "/dev/ttyUSB0"}, {"kind", "usb"}, {"usb", nullptr}};
   s.chip = "qmc5883l";
   s.units = "gauss";
+  s.gain_code = 1;
   s.sample_count = 1234;
   s.unwritten = UnwrittenSamples{1000, "cannot write samples: No space left on device"};
   for (std::size_t i = 0; i < s.hit.size(); i += 3) s.hit[i] = true;
@@ -1730,6 +1735,39 @@ TEST(Session, FromJsonReadsBackEveryFieldToFileJsonWrote) {
   // Every sample written: no record in the file, so a magcald from before it reads the same.
   EXPECT_FALSE(bare.to_file_json().contains("unwritten_samples"));
   EXPECT_FALSE(s.to_json().contains("unwritten_samples"));  // the file's, not the API's
+}
+
+// A session's gain code loads when its chip has that code; anything else (a hand edit, a code
+// of another chip) loads as unknown, said in words, and a file without one (every file saved
+// before it was recorded) as unknown without a word.
+TEST(Session, FromJsonLoadsAGainCodeOfItsChipAndAnyOtherAsUnknown) {
+  const std::string head = R"({"id": "20261201-120000-1", "state": "stopped", "samples": 9, )";
+  const SessionFromJson own =
+      Session::from_json(nlohmann::json::parse(head + R"("chip": "qmc5883l", "gain_code": 1})"));
+  ASSERT_TRUE(own.session) << own.error;
+  EXPECT_EQ(own.session->gain_code, std::optional<std::uint8_t>(1));
+  EXPECT_TRUE(own.ignored.empty());
+  EXPECT_EQ(own.session->to_json()["gain_code"], 1);
+  for (const char* saved :
+       {R"("chip": "qmc5883l", "gain_code": 2)", R"("chip": "hmc5883l", "gain_code": 8)",
+        R"("chip": "hmc5883l", "gain_code": -1)", R"("chip": "hmc5883l", "gain_code": "5")",
+        R"("gain_code": 1)"}) {
+    SCOPED_TRACE(saved);
+    const SessionFromJson read = Session::from_json(nlohmann::json::parse(head + saved + "}"));
+    ASSERT_TRUE(read.session) << read.error;
+    EXPECT_FALSE(read.session->gain_code);
+    EXPECT_EQ(read.session->sample_count, 9u);
+    ASSERT_EQ(read.ignored.size(), 1u);
+    EXPECT_NE(read.ignored[0].find("is no gain code of"), std::string::npos) << read.ignored[0];
+  }
+  for (const char* saved : {R"("chip": "hmc5883l", "gain_code": null)", R"("chip": "hmc5883l")"}) {
+    SCOPED_TRACE(saved);
+    const SessionFromJson read = Session::from_json(nlohmann::json::parse(head + saved + "}"));
+    ASSERT_TRUE(read.session) << read.error;
+    EXPECT_FALSE(read.session->gain_code);
+    EXPECT_TRUE(read.ignored.empty());
+    EXPECT_TRUE(read.session->to_json()["gain_code"].is_null());
+  }
 }
 
 // A record of unwritten samples that is not one (a hand edit) loads as none, said in words: the
@@ -1776,6 +1814,8 @@ TEST(Session, FromJsonReadsTheOlderFormatsTheLoaderAccepts) {
     EXPECT_EQ(read.session->sample_count, 600u);
     EXPECT_EQ(read.session->units, "uT");
     EXPECT_TRUE(read.session->bridge.is_null());
+    EXPECT_FALSE(read.session->gain_code) << "not recorded then";
+    EXPECT_TRUE(read.ignored.empty());
   }
   // The first writer: no chip, no unit, no limits, a start time that is not one, a coverage of
   // 26 regions.

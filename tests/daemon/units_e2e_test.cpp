@@ -598,6 +598,7 @@ TEST(DaemonUnits, AnOldSessionsConfiguredChipReadsAsMaybeTheDefault) {
     auto daemon = std::make_unique<DaemonProcess>(config);
     start_healthy(*daemon);
     EXPECT_EQ(daemon->get("/sessions/" + id).json()["chip_source"], c.shown);
+    EXPECT_TRUE(daemon->get("/sessions/" + id).json()["gain_code"].is_null()) << "not recorded";
     const auto samples = daemon->get("/samples");
     ASSERT_EQ(samples.status, 200);
     const std::string suffix =
@@ -1261,15 +1262,70 @@ TEST(DaemonUnits, InCountsAGainChangeStopsTheSessionWithItsFirstGainsSamplesOnly
   EXPECT_EQ(session["samples"], 300);
 }
 
-// In uT each frame is converted by its own gain: the same change stops nothing.
+// A counts session's gain is kept in its session.json: killed (-9) while it collects, magcald
+// comes back with the session stopped (daemon_restart) and still saying the gain its samples
+// were taken at, and the bridge back at another gain starts a session of that gain beside it.
+TEST(DaemonUnits, ACountsSessionKeepsItsGainAcrossAKillNine) {
+  LinkedTty tty("magcal-counts-gain-kill");
+  TempDir state("magcal-counts-gain-state");
+  DaemonConfig config = daemon_config(tty);
+  config.args.insert(config.args.end(), {"--units", "counts"});
+  config.state_dir = state.path();
+  auto daemon = std::make_unique<DaemonProcess>(config);
+  start_healthy(*daemon);
+  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
+  const auto started = daemon->post("/start");
+  ASSERT_EQ(started.status, 201) << started.body;
+  const std::string id = started.json()["id"];
+  EXPECT_TRUE(started.json()["gain_code"].is_null()) << "no frame yet: " << started.body;
+  tty.pty().write(frames(5, 300, 21));
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 300; }, 20s));
+  EXPECT_EQ(daemon->get("/sessions/" + id).json()["gain_code"], 5);
+  const auto file = state.path() / "sessions" / id / "session.json";
+  const auto saved_gain = [&] {
+    const json saved = json::parse(read_text(file), nullptr, false);
+    return saved.is_object() ? saved.value("gain_code", json()) : json();
+  };
+  ASSERT_TRUE(wait_until([&] { return saved_gain() == 5; }, 10s)) << read_text(file);
+  daemon->kill9();
+
+  // A pty keeps a killed holder's TIOCEXCL: the bridge is replugged, back at its start-up gain.
+  tty.unplug();
+  tty.plug();
+  daemon = std::make_unique<DaemonProcess>(config);
+  start_healthy(*daemon);
+  const json recovered = daemon->get("/sessions/" + id).json();
+  EXPECT_EQ(recovered["stop_reason"], "daemon_restart") << recovered.dump();
+  EXPECT_EQ(recovered["samples"], 300) << recovered.dump();
+  EXPECT_EQ(recovered["gain_code"], 5) << recovered.dump();
+  ASSERT_TRUE(wait_until([&] { return connected(*daemon); }, 10s)) << daemon->log_text();
+  const auto next = daemon->post("/start");
+  ASSERT_EQ(next.status, 201) << next.body;
+  tty.pty().write(frames(1, 100, 22));
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 100; }, 20s));
+  EXPECT_EQ(daemon->status()["session"]["gain_code"], 1);
+  EXPECT_EQ(daemon->get("/sessions/" + id).json()["gain_code"], 5);
+  // Written back as recovered (stopped), the file still says it.
+  ASSERT_TRUE(wait_until(
+      [&] { return read_text(file).find("\"daemon_restart\"") != std::string::npos; }, 10s))
+      << read_text(file);
+  EXPECT_EQ(saved_gain(), 5) << read_text(file);
+}
+
+// In uT each frame is converted by its own gain: the same change stops nothing, and the
+// session's gain_code says it is of no one gain.
 TEST(DaemonUnits, InMicroteslaAGainChangeKeepsTheSessionCollecting) {
   PtyPair pty;
   auto daemon = daemon_on(pty.slave_path());
   ASSERT_EQ(daemon->post("/start").status, 201);
   pty.write(frames(5, 100, 15));
+  ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 100; }, 20s));
+  EXPECT_EQ(daemon->status()["session"]["gain_code"], 5);
   pty.write(frames(1, 100, 16));
   ASSERT_TRUE(wait_until([&] { return session_samples(*daemon) == 200; }, 20s));
   EXPECT_EQ(daemon->status()["session"]["state"], "collecting");
+  // Its samples are of two gains, each converted by its own: the session is of no one gain.
+  EXPECT_TRUE(daemon->status()["session"]["gain_code"].is_null()) << daemon->status().dump();
   EXPECT_NE(daemon->log_text().find("gain code 5 -> 1 (samples converted by their own gain)"),
             std::string::npos)
       << daemon->log_text();
