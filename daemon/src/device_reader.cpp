@@ -35,8 +35,8 @@ constexpr std::size_t kMaxPending = 16;
 // Commands past this wait here, in order, until an ack or a timeout makes room.
 constexpr std::size_t kBridgeRxBytes = MAGCAL_BRIDGE_RX_BUFFER - 1;
 static_assert(MAGCAL_COMMAND_MAX_SIZE <= kBridgeRxBytes);
-// Gain changes listed per connection, the newest kept: a bridge flapping its range for days
-// must not grow /device without bound.
+// Gain changes listed per connection and sensor, the newest kept: a bridge flapping its range for
+// days must not grow /device without bound.
 constexpr std::size_t kMaxGainChanges = 16;
 }  // namespace
 
@@ -653,12 +653,15 @@ void DeviceReader::track_gain(const std::vector<protocol::Sample>& samples) {
     const protocol::Sample& sample = samples[i];
     if (!sample.gain_code) continue;
     if (sample.chip && last_chip_ && *last_chip_ != *sample.chip) {
-      // Another sensor on the bridge: its gain code is its own chip's, no change of the last.
+      // Another sensor on the bridge: its gain code is its own chip's, no change of the last,
+      // and the gain changes seen so far were the other sensor's.
       log::info("device " + config_.display_path + ": the frames' chip changed: " +
                 protocol::to_string(*last_chip_) + " -> " + protocol::to_string(*sample.chip) +
                 " at gain code " + std::to_string(*sample.gain_code));
       last_chip_ = sample.chip;
       last_gain_ = sample.gain_code;
+      std::lock_guard lock(status_mutex_);
+      gain_changes_.clear();
       continue;
     }
     if (sample.chip) last_chip_ = sample.chip;

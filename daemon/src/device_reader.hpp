@@ -163,7 +163,8 @@ class DeviceReader {
   std::optional<protocol::BridgeIdentity> identity() const;
   // True once identify went unanswered on this connection: a bridge without commands.
   bool commands_unanswered() const;
-  // This connection's gain changes, oldest first, the newest kept; none while disconnected.
+  // The gain changes of this connection's sensor, oldest first, the newest kept: none while
+  // disconnected, and none of a sensor swapped out on the live bridge (the frames' chip changed).
   std::vector<GainChange> gain_changes() const;
   // The unit epoch now; nullopt while no connection is open.
   std::optional<UnitEpoch> unit_epoch() const;
@@ -281,7 +282,7 @@ class DeviceReader {
   std::uint64_t silences_ = 0;
   std::optional<protocol::BridgeIdentity> identity_;
   bool commands_unanswered_ = false;
-  std::vector<GainChange> gain_changes_;  // this connection's, at most kMaxGainChanges
+  std::vector<GainChange> gain_changes_;  // this connection's sensor's, at most kMaxGainChanges
 };
 
 }  // namespace magcal::daemon

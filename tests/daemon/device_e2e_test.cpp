@@ -830,6 +830,42 @@ TEST(DeviceApi, ASensorSwappedOnALiveBridgeIsNamedInStatusWithItsOwnRange) {
   EXPECT_EQ(device.json()["gain_changes"], json::array()) << device.body;
 }
 
+// The gain changes /device lists are the sensor's: an HMC5883L's range change, then the sensor
+// swapped for a QMC5883L on the live bridge, leaves none of the HMC5883L's in the list, and the
+// QMC5883L's own change is listed alone.
+TEST(DeviceApi, ASensorSwappedOnALiveBridgeStartsTheGainChangesAnew) {
+  BridgeWithPluggableSensor bridge;
+  auto daemon = start_daemon({"--device", bridge.slave_path(), "--format", "binary"});
+  ASSERT_TRUE(
+      wait_until([&] { return bridge_in_status(*daemon) == "hmc5883l | hmc5883l 1 1090.0"; }, 20s))
+      << bridge_in_status(*daemon) << "\n"
+      << daemon->log_text();
+  const auto gain_changes = [&] {
+    const auto device = daemon->get("/device");
+    return device.status == 200 ? device.json()["gain_changes"] : json(device.body);
+  };
+  ASSERT_EQ(daemon->post("/device/config", R"({"range": 5})").status, 200);
+  ASSERT_TRUE(wait_until([&] { return gain_changes().size() == 1; }, 20s)) << gain_changes();
+  EXPECT_EQ(gain_changes()[0]["from"], 1);
+  EXPECT_EQ(gain_changes()[0]["to"], 5);
+
+  bridge.plug_qmc5883l();
+  ASSERT_TRUE(
+      wait_until([&] { return bridge_in_status(*daemon) == "qmc5883l | qmc5883l 0 12000.0"; }, 20s))
+      << bridge_in_status(*daemon) << "\n"
+      << daemon->log_text();
+  EXPECT_EQ(gain_changes(), json::array()) << "the HMC5883L's change is not the QMC5883L's";
+  ASSERT_EQ(daemon->post("/device/config", R"({"range": 1})").status, 200);
+  ASSERT_TRUE(wait_until([&] { return gain_changes().size() == 1; }, 20s)) << gain_changes();
+  EXPECT_EQ(gain_changes()[0]["from"], 0);
+  EXPECT_EQ(gain_changes()[0]["to"], 1);
+
+  const std::string log = daemon->log_text();
+  EXPECT_NE(log.find(": the frames' chip changed: hmc5883l -> qmc5883l at gain code 0"),
+            std::string::npos)
+      << log;
+}
+
 // Only the newest kMaxPendingSelfTests (10) pending self-tests are kept: the file is rewritten
 // and fsynced per test, and a session takes no more than those.
 TEST(DeviceApi, OnlyTheNewestTenPendingSelfTestsAreKept) {
