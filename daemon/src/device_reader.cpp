@@ -2,6 +2,8 @@
 
 #include <unistd.h>
 
+#include <cstdio>
+
 #include <boost/asio/buffer.hpp>
 #include <boost/asio/error.hpp>
 #include <boost/asio/post.hpp>
@@ -38,6 +40,20 @@ static_assert(MAGCAL_COMMAND_MAX_SIZE <= kBridgeRxBytes);
 // Gain changes listed per connection and sensor, the newest kept: a bridge flapping its range for
 // days must not grow /device without bound.
 constexpr std::size_t kMaxGainChanges = 16;
+
+// "1 (hmc5883l, ±1.3 Ga)": a gain code with its chip's full scale, when the frame names a chip.
+std::string gain_text(const std::optional<protocol::Chip>& chip, std::uint8_t gain_code) {
+  std::string text = std::to_string(gain_code);
+  if (!chip) return text;
+  text += " (" + std::string(protocol::to_string(*chip));
+  if (const auto range = protocol::range_gauss(*chip, gain_code)) {
+    char scale[32];
+    std::snprintf(scale, sizeof scale, ", ±%g Ga", *range);
+    text += scale;
+  }
+  return text + ")";
+}
+
 }  // namespace
 
 constexpr EnumName<SensorState> kSensorStateNames[] = {{SensorState::present, "present"},
@@ -652,6 +668,14 @@ void DeviceReader::track_gain(const std::vector<protocol::Sample>& samples) {
   for (std::size_t i = 0; i < samples.size(); ++i) {
     const protocol::Sample& sample = samples[i];
     if (!sample.gain_code) continue;
+    if (!last_gain_) {
+      // A replugged bridge may be back at its start-up gain: the log says which it came at.
+      log::info("device " + config_.display_path + ": frames at gain code " +
+                gain_text(sample.chip, *sample.gain_code));
+      last_chip_ = sample.chip;
+      last_gain_ = sample.gain_code;
+      continue;
+    }
     if (sample.chip && last_chip_ && *last_chip_ != *sample.chip) {
       // Another sensor on the bridge: its gain code is its own chip's, no change of the last,
       // and the gain changes seen so far were the other sensor's.

@@ -236,7 +236,7 @@ class DeviceReader {
   std::deque<std::vector<std::uint8_t>> write_queue_;
   bool writing_ = false;
   std::uint16_t next_sequence_ = 1;
-  std::optional<std::uint8_t> last_gain_;
+  std::optional<std::uint8_t> last_gain_;  // of this connection's last frame; none before its first
   std::optional<protocol::Chip> last_chip_;  // of the last sample with a chip (gain changes)
   bool identify_asking_ = false;             // an ask_identify series waits for its answer
   bool identify_when_heard_ = false;         // the connect series went out before any frame came

@@ -830,9 +830,16 @@ TEST(DeviceApi, ASensorSwappedOnALiveBridgeIsNamedInStatusWithItsOwnRange) {
   EXPECT_EQ(device.json()["gain_changes"], json::array()) << device.body;
 }
 
+// How many times `text` holds `part`.
+std::size_t occurrences(const std::string& text, const std::string& part) {
+  std::size_t count = 0;
+  for (auto at = text.find(part); at != std::string::npos; at = text.find(part, at + 1)) ++count;
+  return count;
+}
+
 // The gain changes /device lists are the sensor's: an HMC5883L's range change, then the sensor
 // swapped for a QMC5883L on the live bridge, leaves none of the HMC5883L's in the list, and the
-// QMC5883L's own change is listed alone.
+// QMC5883L's own change is listed alone. The log says the gain of the first frame once.
 TEST(DeviceApi, ASensorSwappedOnALiveBridgeStartsTheGainChangesAnew) {
   BridgeWithPluggableSensor bridge;
   auto daemon = start_daemon({"--device", bridge.slave_path(), "--format", "binary"});
@@ -861,6 +868,9 @@ TEST(DeviceApi, ASensorSwappedOnALiveBridgeStartsTheGainChangesAnew) {
   EXPECT_EQ(gain_changes()[0]["to"], 1);
 
   const std::string log = daemon->log_text();
+  const std::string first_gain = "device " + bridge.slave_path() + ": frames at gain code ";
+  EXPECT_EQ(occurrences(log, first_gain), 1u) << log;
+  EXPECT_NE(log.find(first_gain + "1 (hmc5883l, ±1.3 Ga)\n"), std::string::npos) << log;
   EXPECT_NE(log.find(": the frames' chip changed: hmc5883l -> qmc5883l at gain code 0"),
             std::string::npos)
       << log;

@@ -1260,6 +1260,18 @@ TEST(DaemonUnits, InCountsAGainChangeStopsTheSessionWithItsFirstGainsSamplesOnly
   session = daemon.status()["session"];
   EXPECT_EQ(session["stop_reason"], "gain_changed") << session.dump();
   EXPECT_EQ(session["samples"], 300);
+  EXPECT_EQ(session["gain_code"], 5) << "the gain its samples were taken at";
+  // Each connection's first frame says its gain once, the replugged one's after the unplug.
+  const std::string replugged = daemon.log_text();
+  const std::string first_gain = "device " + tty.path().string() + ": frames at gain code ";
+  const auto unplugged = replugged.find(" disconnected: ");
+  ASSERT_NE(unplugged, std::string::npos) << replugged;
+  EXPECT_NE(replugged.rfind(first_gain + "5 (hmc5883l, ±4.7 Ga)\n", unplugged), std::string::npos)
+      << replugged;
+  const auto back = replugged.find(first_gain + "1 (hmc5883l, ±1.3 Ga)\n", unplugged);
+  EXPECT_NE(back, std::string::npos) << replugged;
+  EXPECT_EQ(replugged.find(first_gain, back + 1), std::string::npos) << replugged;
+  EXPECT_EQ(replugged.find(first_gain), replugged.rfind(first_gain, unplugged)) << replugged;
 }
 
 // A counts session's gain is kept in its session.json: killed (-9) while it collects, magcald
