@@ -163,7 +163,8 @@ class DeviceReader {
   std::optional<protocol::BridgeIdentity> identity() const;
   // True once identify went unanswered on this connection: a bridge without commands.
   bool commands_unanswered() const;
-  // This connection's gain changes, oldest first, the newest kept; none while disconnected.
+  // The gain changes of this connection's sensor, oldest first, the newest kept: none while
+  // disconnected, and none of a sensor swapped out on the live bridge (the frames' chip changed).
   std::vector<GainChange> gain_changes() const;
   // The unit epoch now; nullopt while no connection is open.
   std::optional<UnitEpoch> unit_epoch() const;
@@ -235,7 +236,7 @@ class DeviceReader {
   std::deque<std::vector<std::uint8_t>> write_queue_;
   bool writing_ = false;
   std::uint16_t next_sequence_ = 1;
-  std::optional<std::uint8_t> last_gain_;
+  std::optional<std::uint8_t> last_gain_;  // of this connection's last frame; none before its first
   std::optional<protocol::Chip> last_chip_;  // of the last sample with a chip (gain changes)
   bool identify_asking_ = false;             // an ask_identify series waits for its answer
   bool identify_when_heard_ = false;         // the connect series went out before any frame came
@@ -281,7 +282,7 @@ class DeviceReader {
   std::uint64_t silences_ = 0;
   std::optional<protocol::BridgeIdentity> identity_;
   bool commands_unanswered_ = false;
-  std::vector<GainChange> gain_changes_;  // this connection's, at most kMaxGainChanges
+  std::vector<GainChange> gain_changes_;  // this connection's sensor's, at most kMaxGainChanges
 };
 
 }  // namespace magcal::daemon
