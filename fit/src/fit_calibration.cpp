@@ -381,26 +381,35 @@ StartingMoments starting_moments(const SamplePasses& samples, const Kept& kept,
 constexpr std::size_t kProbe = 16384;
 constexpr std::size_t kCutStride = 4;
 
-std::vector<std::size_t> probe_indices(std::size_t n) {
-  std::vector<std::size_t> out;
-  if (n <= 2 * kProbe) {
-    out.resize(n);
-    for (std::size_t i = 0; i < n; ++i) out[i] = i;
-    return out;
+// The probe's sample indices, in order. All samples hold none; a subsample holds only each
+// stretch's jitter, 32 bits (a stretch is n / kProbe samples), and finds the stretch's start
+// when asked: a 1e5-line fit touched 16 pages fewer than with the indices stored whole.
+class ProbeIndex {
+ public:
+  explicit ProbeIndex(std::size_t n) : n_(n) {
+    if (n <= 2 * kProbe) return;
+    jitter_.reserve(kProbe);
+    for (std::size_t j = 0; j < kProbe; ++j) {
+      // splitmix64 of j: a fixed jitter within the stretch.
+      std::uint64_t z = (j + 1) * 0x9E3779B97F4A7C15ull;
+      z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+      z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+      z ^= z >> 31;
+      jitter_.push_back(static_cast<std::uint32_t>(z % (begin(j + 1) - begin(j))));
+    }
   }
-  out.reserve(kProbe);
-  for (std::size_t j = 0; j < kProbe; ++j) {
-    // splitmix64 of j: a fixed jitter within the stretch.
-    std::uint64_t z = (j + 1) * 0x9E3779B97F4A7C15ull;
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    z ^= z >> 31;
-    const std::size_t begin = j * n / kProbe;
-    const std::size_t end = (j + 1) * n / kProbe;
-    out.push_back(begin + static_cast<std::size_t>(z % (end - begin)));
+
+  std::size_t size() const { return jitter_.empty() ? n_ : kProbe; }
+  std::size_t operator[](std::size_t j) const {
+    return jitter_.empty() ? j : begin(j) + jitter_[j];
   }
-  return out;
-}
+
+ private:
+  std::size_t begin(std::size_t j) const { return j * n_ / kProbe; }
+
+  std::size_t n_;
+  std::vector<std::uint32_t> jitter_;  // empty: every sample
+};
 
 // The outlier rounds' state: the per-group moment sums of the selected samples in fixed scaled
 // coordinates and the selection. A round takes its cut from the probe's residuals under the
@@ -418,18 +427,24 @@ class OutlierRounds {
         sums_(start.groups),
         selected_count_(start.kept_count),
         residual_(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero()),
+        probe_index_(samples.size()),
         start_kept_(start.kept),
         selection_(start.kept) {
-    probe_index_ = probe_indices(samples.size());
-    const std::vector<std::size_t>& picked = probe_index_;
+    const ProbeIndex& picked = probe_index_;
     // Once, not grown by doubling: the copies and the pages of the outgrown arrays were a
     // third of a round's page faults.
     work_.reserve(picked.size());
     if (held_ != nullptr) {
       const std::size_t n = held_->size();
-      mask_.assign((n + 63) / 64, 0);
-      for (std::size_t i = 0; i < n; ++i) {
-        if (!start.trimmed || start.kept.contains(i, (*held_)[i])) mask_[i / 64] |= bit_of(i);
+      if (start.trimmed) {
+        mask_.assign((n + 63) / 64, 0);
+        for (std::size_t i = 0; i < n; ++i) {
+          if (start.kept.contains(i, (*held_)[i])) mask_[i / 64] |= bit_of(i);
+        }
+      } else {
+        // Every sample: whole words, and the last one's bits up to n.
+        mask_.assign((n + 63) / 64, ~std::uint64_t{0});
+        if (n % 64 != 0) mask_.back() = bit_of(n) - 1;
       }
       next_.assign(mask_.size(), 0);
     } else {
@@ -558,7 +573,7 @@ class OutlierRounds {
   std::size_t selected_count_;
   detail::ResidualOf residual_;         // of the latest ellipsoid measured
   std::vector<Eigen::Vector3d> probe_;  // samples read again: the probe's samples
-  std::vector<std::size_t> probe_index_;
+  ProbeIndex probe_index_;
   detail::Inliers start_kept_;  // the start's selection
   std::vector<double> work_;    // the probe's residuals
   // Samples in memory: the selection and the proposal's (bit i % 64 of word i / 64).
@@ -580,8 +595,17 @@ void OutlierRounds::accept(Proposal&& p) {
 
 detail::Inliers OutlierRounds::selection() const {
   if (held_ == nullptr) return selection_;
-  std::vector<bool> mask(held_->size());
-  for (std::size_t i = 0; i < mask.size(); ++i) mask[i] = (mask_[i / 64] & bit_of(i)) != 0;
+  // All set, then the few samples left out cleared: a bit at a time through vector<bool>'s
+  // proxies was 1e6 instructions at 1e5 samples.
+  const std::size_t n = held_->size();
+  std::vector<bool> mask(n, true);
+  for (std::size_t w = 0; w < mask_.size(); ++w) {
+    const std::size_t first = 64 * w;
+    const std::uint64_t valid = n - first >= 64 ? ~std::uint64_t{0} : bit_of(n - first) - 1;
+    for (std::uint64_t out = ~mask_[w] & valid; out != 0; out &= out - 1) {
+      mask[first + static_cast<std::size_t>(std::countr_zero(out))] = false;
+    }
+  }
   return detail::Inliers::of_mask(std::move(mask));
 }
 
