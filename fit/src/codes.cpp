@@ -1,5 +1,5 @@
-// The JSON spellings of issue and refusal codes: one table each, indexed by the enum; the
-// refusals' table also says which of them a new rotation can change.
+// The JSON spellings of issue, prior-remedy and refusal codes: one table each, indexed by the
+// enum; the refusals' table also says which of them a new rotation can change.
 #include <array>
 #include <cstddef>
 #include <optional>
@@ -24,6 +24,16 @@ constexpr std::array<IssueRow, 9> kIssueSpellings{{
     {IssueCode::field_out_of_range, "FIELD_OUT_OF_RANGE"},
     {IssueCode::model_reduced, "MODEL_REDUCED"},
     {IssueCode::prior_mismatch, "PRIOR_MISMATCH"},
+}};
+
+struct PriorRemedyRow {
+  PriorRemedy code;
+  const char* spelling;
+};
+constexpr std::array<PriorRemedyRow, 3> kPriorRemedySpellings{{
+    {PriorRemedy::fit_without_prior, "fit_without_prior"},
+    {PriorRemedy::full_rotation, "full_rotation"},
+    {PriorRemedy::give_units, "give_units"},
 }};
 
 // Every refusal: its spelling and whether a new rotation of the unit can change it. A bad
@@ -53,6 +63,7 @@ constexpr bool in_enum_order(const std::array<Row, N>& table) {
 }
 static_assert(in_enum_order(kIssueSpellings));
 static_assert(in_enum_order(kRefusalSpellings));
+static_assert(in_enum_order(kPriorRemedySpellings));
 
 template <typename Row, std::size_t N, typename Code>
 const char* spelling(const std::array<Row, N>& table, Code code) {
@@ -64,6 +75,10 @@ const char* spelling(const std::array<Row, N>& table, Code code) {
 
 const char* to_string(IssueCode code) {
   return spelling(kIssueSpellings, code);
+}
+
+const char* to_string(PriorRemedy remedy) {
+  return spelling(kPriorRemedySpellings, remedy);
 }
 
 const char* to_string(RefusalCode code) {

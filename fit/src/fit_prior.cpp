@@ -174,26 +174,70 @@ Eigen::Matrix3d prior_shape_stddev(const Prior& prior, double sphere_radius) {
   return (F_stddev + F_stddev.transpose()) / (2 * sphere_radius);
 }
 
-std::optional<std::string> prior_staleness(const FitResult& r, const FitResult& y,
-                                           const Prior& prior,
-                                           const std::vector<Eigen::Vector3d>& mapped,
-                                           const FitOptions& sphere_options) {
-  if (prior.noise_sigma > 0 && r.noise_sigma > kPriorNoiseRatio * prior.noise_sigma) {
-    return "the samples scatter about the prior's shape with noise " +
-           std::to_string(r.noise_sigma) + " against the earlier " +
-           std::to_string(prior.noise_sigma);
-  }
+// A free ellipsoid of the mapped samples: the fit these samples get without the prior (in the
+// prior's coordinates, a linear map of the samples' own). nullopt when it cannot be made.
+std::optional<detail::ModelFit> free_fit_of(const std::vector<Eigen::Vector3d>& mapped,
+                                            const FitOptions& sphere_options) {
   if (mapped.size() < min_samples(Model::full)) return std::nullopt;
   FitRefusal ignored;
-  const auto free = detail::fit_single_model(mapped, Model::full, sphere_options, ignored);
-  if (!free) return std::nullopt;
-  const double distance =
-      detail::nested_distance(y, free->result, prior_shape_stddev(prior, y.field_radius));
-  if (distance > detail::nested_limit()) {
-    return "a free ellipsoid differs from the prior's shape by " + std::to_string(distance) +
-           " of its stddevs";
+  return detail::fit_single_model(mapped, Model::full, sphere_options, ignored);
+}
+
+// Why the prior no longer fits, and what that asks for.
+struct Staleness {
+  std::string reason;
+  PriorRemedy remedy = PriorRemedy::full_rotation;
+  double coverage = 0;  // the free fit's (the prior fit's when there is none), for the message
+  bool planar = false;  // the free fit is NEAR_PLANAR
+};
+
+// Do the samples cover enough of the sphere to fit K on their own? As the verdict judges the
+// free fit, by verdict.cpp's levels: neither LOW_COVERAGE nor NEAR_PLANAR. Samples that cannot
+// make a free fit at all do not.
+void remedy_of(const std::optional<detail::ModelFit>& free, const FitResult& r, Staleness& s) {
+  s.coverage = free ? free->result.coverage.fraction : r.coverage.fraction;
+  if (!free) return;
+  bool low = false;
+  for (const Issue& issue : free->result.issues) {
+    low = low || issue.code == IssueCode::low_coverage;
+    s.planar = s.planar || issue.code == IssueCode::near_planar;
   }
-  return std::nullopt;
+  s.remedy = low || s.planar ? PriorRemedy::full_rotation : PriorRemedy::fit_without_prior;
+}
+
+std::optional<Staleness> prior_staleness(const FitResult& r, const FitResult& y, const Prior& prior,
+                                         const std::vector<Eigen::Vector3d>& mapped,
+                                         const FitOptions& sphere_options) {
+  const auto free = free_fit_of(mapped, sphere_options);
+  Staleness stale;
+  if (prior.noise_sigma > 0 && r.noise_sigma > kPriorNoiseRatio * prior.noise_sigma) {
+    stale.reason = "the samples scatter about the prior's shape with noise " +
+                   std::to_string(r.noise_sigma) + " against the earlier " +
+                   std::to_string(prior.noise_sigma);
+  } else if (free) {
+    const double distance =
+        detail::nested_distance(y, free->result, prior_shape_stddev(prior, y.field_radius));
+    if (!(distance > detail::nested_limit())) return std::nullopt;
+    stale.reason = "a free ellipsoid differs from the prior's shape by " +
+                   std::to_string(distance) + " of its stddevs";
+  } else {
+    return std::nullopt;
+  }
+  remedy_of(free, r, stale);
+  return stale;
+}
+
+// The PRIOR_MISMATCH sentence for a changed soft iron: why, and what the remedy asks.
+std::string stale_message(const Staleness& stale) {
+  const std::string covered =
+      "these samples cover " + detail::fixed(100 * stale.coverage, 0) + " % of the sphere";
+  if (stale.remedy == PriorRemedy::fit_without_prior) {
+    return stale.reason + ": the soft iron has changed since the prior; " + covered +
+           ", enough to fit K on their own: fit them again without the prior";
+  }
+  return stale.reason + ": the soft iron has changed since the prior; " + covered +
+         (stale.planar ? ", nearly in one plane" : "") +
+         ", too little to fit K on their own: calibrate again from a full rotation";
 }
 
 }  // namespace
@@ -245,11 +289,11 @@ FitOutcome fit_with_prior(const std::vector<Eigen::Vector3d>& samples, const Pri
                   y.field_radius, kFieldMismatchFactor);
     r.verdict = Verdict::poor;
     r.issues.push_back({IssueCode::prior_mismatch, text});
+    r.prior_remedy = PriorRemedy::give_units;
   } else if (const auto stale = prior_staleness(r, y, prior, mapped, sphere_options)) {
     r.verdict = Verdict::poor;
-    r.issues.push_back({IssueCode::prior_mismatch,
-                        *stale + ": the soft iron has changed since the prior; calibrate again "
-                                 "from a full rotation"});
+    r.issues.push_back({IssueCode::prior_mismatch, stale_message(*stale)});
+    r.prior_remedy = stale->remedy;
   }
   if (!detail::result_is_finite(r)) {
     outcome.refusal =

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -152,9 +153,77 @@ TEST(Prior, AChangedSoftIronIsDetectedAndReported) {
     if (has_issue(*outcome.result, IssueCode::prior_mismatch)) {
       ++detected;
       EXPECT_EQ(outcome.result->verdict, Verdict::poor);
+      // A 60 deg cap covers ~0.30 of the sphere: too little for K without the prior.
+      EXPECT_EQ(outcome.result->prior_remedy, PriorRemedy::full_rotation);
     }
   }
   EXPECT_EQ(detected, 10);
+}
+
+// A changed soft iron under a full-sphere prior: 30 % more y sensitivity, 5 % shear (a 30 deg
+// cap shows 15 % only in 2 of 5 seeds: a cap sees too little of the ellipsoid's shape; 30 % in
+// 5 of 5).
+Truth changed_soft_iron() {
+  Truth changed;
+  Eigen::Matrix3d distortion;
+  distortion << 1, 0.05, 0, 0, 1.30, 0, 0, 0, 1;
+  changed.K = distortion * Truth{}.K;
+  return changed;
+}
+
+// A session turned through the whole sphere holds what a fit of K needs: the mismatch asks for
+// a fit without the prior, and that fit is not short of coverage.
+TEST(Prior, AChangedSoftIronOnAFullSphereAsksForAFitWithoutThePrior) {
+  const Truth changed = changed_soft_iron();
+  const auto samples = generate_samples(changed, 3000, 1.0, 110);
+  const FitOutcome outcome = fit_with_prior(samples, prior_from_full_sphere(Truth{}, 111), {});
+  ASSERT_TRUE(outcome.ok());
+  const FitResult& r = *outcome.result;
+  ASSERT_TRUE(has_issue(r, IssueCode::prior_mismatch));
+  EXPECT_EQ(r.verdict, Verdict::poor);
+  ASSERT_TRUE(r.prior_remedy.has_value());
+  EXPECT_EQ(*r.prior_remedy, PriorRemedy::fit_without_prior);
+  const auto mismatch = std::find_if(r.issues.begin(), r.issues.end(), [](const Issue& issue) {
+    return issue.code == IssueCode::prior_mismatch;
+  });
+  EXPECT_NE(mismatch->message.find("fit them again without the prior"), std::string::npos)
+      << mismatch->message;
+  EXPECT_EQ(mismatch->message.find("full rotation"), std::string::npos) << mismatch->message;
+  const FitOutcome free = fit_calibration(samples, {});
+  ASSERT_TRUE(free.ok());
+  EXPECT_FALSE(has_issue(*free.result, IssueCode::low_coverage));
+  EXPECT_FALSE(has_issue(*free.result, IssueCode::near_planar));
+}
+
+// A short re-check from a 30 deg cap cannot fit K on its own: the mismatch asks for a full
+// rotation, as a fit of the cap without the prior would be short of coverage.
+TEST(Prior, AChangedSoftIronOnAThirtyDegreeCapAsksForAFullRotation) {
+  const Truth changed = changed_soft_iron();
+  const auto samples = small_cap(changed, 30, 10000, 120);
+  const FitOutcome outcome = fit_with_prior(samples, prior_from_full_sphere(Truth{}, 121), {});
+  ASSERT_TRUE(outcome.ok());
+  const FitResult& r = *outcome.result;
+  ASSERT_TRUE(has_issue(r, IssueCode::prior_mismatch));
+  ASSERT_TRUE(r.prior_remedy.has_value());
+  EXPECT_EQ(*r.prior_remedy, PriorRemedy::full_rotation);
+  const auto mismatch = std::find_if(r.issues.begin(), r.issues.end(), [](const Issue& issue) {
+    return issue.code == IssueCode::prior_mismatch;
+  });
+  EXPECT_NE(mismatch->message.find("calibrate again from a full rotation"), std::string::npos)
+      << mismatch->message;
+  EXPECT_EQ(mismatch->message.find("without the prior"), std::string::npos) << mismatch->message;
+  const FitOutcome free = fit_calibration(samples, {});
+  ASSERT_TRUE(free.ok());
+  EXPECT_TRUE(has_issue(*free.result, IssueCode::low_coverage));
+}
+
+// A prior that still fits leaves no remedy to read.
+TEST(Prior, APriorThatFitsHasNoRemedy) {
+  const FitOutcome outcome =
+      fit_with_prior(small_cap(Truth{}, 30, 10000, 130), prior_from_full_sphere(Truth{}, 131), {});
+  ASSERT_TRUE(outcome.ok());
+  EXPECT_FALSE(has_issue(*outcome.result, IssueCode::prior_mismatch));
+  EXPECT_FALSE(outcome.result->prior_remedy.has_value());
 }
 
 // The result's K is the prior's scaled, so its model is the prior's: a diagonal prior's result

@@ -79,6 +79,14 @@ struct Issue {
   std::string message;  // one sentence for a person
 };
 
+// What a prior that no longer fits (PRIOR_MISMATCH) asks for. Spelled lower_snake only in the
+// JSON (to_string); which one, the rule in fit/README.md, "Prior".
+enum class PriorRemedy {
+  fit_without_prior,  // the samples cover enough of the sphere to fit K on their own
+  full_rotation,      // they do not (a short re-check, a cap): calibrate again from a full one
+  give_units,         // their field is a unit's factor off the prior's: give their unit
+};
+
 // One verdict rule as it applied to a fit: the measured value and the levels beyond which the
 // fit is marginal and poor (the rule table, fit/README.md "Verdict"), so a live view can show a
 // figure beside its limit. Coverage and planarity are worse when smaller.
@@ -117,6 +125,8 @@ struct FitResult {
   Verdict verdict = Verdict::poor;
   std::vector<Issue> issues;         // reasons for the verdict (empty when good and nothing to say)
   std::vector<QualityCheck> checks;  // every verdict rule with its value, passed or not
+  // What a PRIOR_MISMATCH issue asks for: set with one, only then.
+  std::optional<PriorRemedy> prior_remedy;
 };
 
 // A fit that cannot be made: too few samples, degenerate geometry, not an ellipsoid, ...
@@ -166,7 +176,8 @@ struct Prior {
 // options.model and options.form are not used: the result's model is `full` when the prior's K
 // is not diagonal, and its form the prior's. K = prior.K * (options.field or 1) / (fitted scale *
 // prior.target_field). A PRIOR_MISMATCH issue (verdict poor) says the samples do not lie on the
-// prior's ellipsoid shape any more (the soft iron changed): refit from a full rotation.
+// prior's ellipsoid shape any more (the soft iron changed); result.prior_remedy says whether
+// these samples can be fitted again without the prior or a full rotation is needed.
 FitOutcome fit_with_prior(const std::vector<Eigen::Vector3d>& samples, const Prior& prior,
                           const FitOptions& options);
 
@@ -217,8 +228,9 @@ Coverage compute_coverage(const std::vector<Eigen::Vector3d>& samples,
 const char* to_string(Model model);
 const char* to_string(Form form);
 const char* to_string(Verdict verdict);
-const char* to_string(IssueCode code);    // "LOW_COVERAGE", ...
-const char* to_string(RefusalCode code);  // "TOO_FEW_SAMPLES", ...
+const char* to_string(IssueCode code);      // "LOW_COVERAGE", ...
+const char* to_string(PriorRemedy remedy);  // "fit_without_prior", ...
+const char* to_string(RefusalCode code);    // "TOO_FEW_SAMPLES", ...
 std::optional<RefusalCode> parse_refusal_code(const std::string& text);
 // True when the refusal judges the samples, so another rotation of the unit may fit; false when
 // it follows from the options alone (INVALID_OPTION) and refuses every rotation alike.
