@@ -177,8 +177,10 @@ const std::vector<cli::Option<FitCommandOptions>>& fit_options() {
           "and the field scale: a quick re-check from a small rotation; the result has the "
           "prior's model and form (not with --form, nor with a --model but auto); samples in "
           "another field unit (--units) are converted to the prior's, the result's unit; a prior "
-          "the samples no longer fit is reported (PRIOR_MISMATCH, poor), and so is a field more "
-          "than 2 times the prior's (samples in another unit: give --units)"},
+          "the samples no longer fit is reported (PRIOR_MISMATCH, poor; its message and "
+          "quality.prior_remedy say whether to fit these samples again without --prior or to "
+          "calibrate again from a full rotation), and so is a field more than 2 times the "
+          "prior's (samples in another unit: give --units)"},
          [](O& o, V v) {
            if (v.empty()) throw std::invalid_argument("is not a file name");
            o.prior = v;

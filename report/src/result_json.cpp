@@ -100,6 +100,8 @@ json result_to_json(const fit::FitResult& result, const ResultContext& context) 
         {"condition_number", checked(result.condition_number, "quality.condition_number")},
         {"relative_stddev", checked(result.relative_stddev, "quality.relative_stddev")}}},
   };
+  // What a prior that no longer fits asks for, decided by the fit (fit/README.md, "Prior").
+  if (result.prior_remedy) out["quality"]["prior_remedy"] = fit::to_string(*result.prior_remedy);
   write_input_counts(out["samples"], context.input);
   if (context.chip) out["chip"] = *context.chip;  // the exports' default driver
   if (context.chip && context.chip_source) out["chip_source"] = to_string(*context.chip_source);

@@ -860,6 +860,64 @@ TEST_F(FitCommand, APriorsResultHasItsModelAndRefusesTheOptionsItDecides) {
   }
 }
 
+// `count` samples (counts, sigma 1) of a unit whose ellipsoid has semi-axes 300, 300 * stretch_y
+// and 280 about (40, -25, 10), its directions uniform over the sphere or, with cap_deg, over a
+// cap of that half angle about (1, 1, 0.3).
+std::string synthetic_capture(double stretch_y, std::optional<double> cap_deg, unsigned seed,
+                              int count = 4000) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  const Eigen::Vector3d axis = Eigen::Vector3d(1, 1, 0.3).normalized();
+  const Eigen::Vector3d semi_axes(300, 300 * stretch_y, 280);
+  const Eigen::Vector3d centre(40, -25, 10);
+  std::string out;
+  for (int n = 0; n < count;) {
+    const Eigen::Vector3d d = Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized();
+    if (cap_deg && d.dot(axis) < std::cos(*cap_deg * std::numbers::pi / 180)) continue;
+    const Eigen::Vector3d m =
+        centre + semi_axes.cwiseProduct(d) + Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+    char line[96];
+    std::snprintf(line, sizeof line, "%.3f %.3f %.3f\n", m.x(), m.y(), m.z());
+    out += line;
+    ++n;
+  }
+  return out;
+}
+
+// A prior whose soft iron changed (30 % along y, which a 30 deg cap shows) says what to do from the
+// re-check's samples, in the message and in quality.prior_remedy: a full sphere is fitted again
+// without the prior, a 30 deg cap asks for a full rotation.
+TEST_F(FitCommand, APriorThatNoLongerFitsSaysWhetherTheseSamplesNeedAFullRotation) {
+  const RunResult fitted = run({write_file("before.txt", synthetic_capture(1, {}, 1)).string()});
+  ASSERT_EQ(fitted.exit_status, 0) << fitted.err;
+  const std::string prior = write_file("prior.json", fitted.out).string();
+  struct Case {
+    const char* name;
+    std::optional<double> cap_deg;
+    const char* remedy;
+    const char* says;
+    const char* not_said;
+  };
+  for (const Case& c : {Case{"sphere", std::nullopt, "fit_without_prior",
+                             "fit them again without the prior", "full rotation"},
+                        Case{"cap", 30.0, "full_rotation", "calibrate again from a full rotation",
+                             "without the prior"}}) {
+    SCOPED_TRACE(c.name);
+    const fs::path samples =
+        write_file(std::string(c.name) + ".txt", synthetic_capture(1.3, c.cap_deg, 2));
+    const RunResult r = run({"--prior", prior, samples.string()});
+    ASSERT_EQ(r.exit_status, 0) << r.err;
+    const json quality = json::parse(r.out).at("quality");
+    EXPECT_EQ(quality.at("verdict"), "poor");
+    EXPECT_EQ(quality.value("prior_remedy", ""), c.remedy) << quality.dump(2);
+    std::string message;
+    for (const json& issue : quality.at("issues"))
+      if (issue.at("code") == "PRIOR_MISMATCH") message = issue.at("message");
+    EXPECT_NE(message.find(c.says), std::string::npos) << message;
+    EXPECT_EQ(message.find(c.not_said), std::string::npos) << message;
+  }
+}
+
 // The ck-explorer capture (gauss) with its magnetometer columns times `factor`: the same
 // rotation in mG (1000) or uT (100).
 std::string scaled_ck_explorer(double factor) {
@@ -1054,6 +1112,8 @@ TEST_F(FitCommand, APriorInAnotherUnitConvertsTheSamplesOrSaysToGiveTheirUnit) {
       << message;
   EXPECT_NE(message.find("--units"), std::string::npos) << message;
   EXPECT_EQ(message.find("soft iron"), std::string::npos) << message;
+  EXPECT_EQ(u["quality"].value("prior_remedy", ""), "give_units");
+  EXPECT_FALSE(t["quality"].contains("prior_remedy")) << told.out;
 }
 
 // A finite sample that the conversion would make infinite (1e308 gauss in mG) is named as such,
