@@ -31,8 +31,9 @@
 // Part 9 (a bridge swapped for another chip's): the status line, the history and the live card
 // say why the session stopped in words, and so does the map for a session without a live fit.
 // Part 10 (a prior): a fit with a prior whose K does not fit names the prior session, says K was
-// kept and asks for a fit without the prior, not a new session; the page's Fit is good; every
-// issue code has its own advice; "sensor now" is current only while collecting; a verification
+// kept and, as the result's prior_remedy says for a session turned through the sphere, asks for
+// a fit without the prior, not a new session; the page's Fit is good; every issue code and every
+// prior remedy has its own advice; "sensor now" is current only while collecting; a verification
 // goes when the next session starts.
 // Part 11 (streams): a fifth page over the stream limit says too many pages are open, reads
 // /status meanwhile with its buttons usable, and goes live once a stream closes; behind a relay
@@ -1822,6 +1823,13 @@ async function partPrior(context) {
   const codes = mismatch.quality.issues.map((issue) => issue.code);
   check(codes.includes('PRIOR_MISMATCH') && mismatch.quality.verdict === 'poor' && mismatch.prior.session_id === session.id,
         `prior: a diagonal K as the prior does not fit (verdict ${mismatch.quality.verdict}, ${codes.join(', ')})`);
+  // The session was turned through the sphere: the fit says to fit it again without the prior,
+  // in its remedy and its message alike.
+  const mismatchMessage = mismatch.quality.issues.find((issue) => issue.code === 'PRIOR_MISMATCH').message;
+  check(mismatch.quality.prior_remedy === 'fit_without_prior' && /fit them again without the prior/.test(mismatchMessage) &&
+            !/full rotation/.test(mismatchMessage),
+        `prior: the fit asks for a fit without the prior of a session that covers the sphere (${mismatch.quality.prior_remedy})`,
+        mismatchMessage);
   await waitFor('the prior fit on the page', async () => (await data(page, '#verdict', 'verdict')) === 'poor' &&
                                                         (await data(page, '#result-card', 'binding')) === 'current', 10000);
   await checkResultMatches(page, await apiJson(base, '/result'), 'prior');
@@ -1841,8 +1849,12 @@ async function partPrior(context) {
   } catch (_) {
     // reported by the check below, with both texts
   }
+  // The page says the advice of the result's remedy, in the words of its table.
+  const remedyWords = await page.evaluate(async (remedy) =>
+    (await import('/static/issue_advice.js')).priorRemedyAdvice(remedy), mismatch.quality.prior_remedy);
   const refit = /no longer fits these samples.*no new session is needed: press Fit, which fits these samples without a prior/;
-  check(refit.test(guide) && refit.test(live) && !/start a new session|regions it missed/i.test(guide + live),
+  check(refit.test(guide) && refit.test(live) && guide.includes(remedyWords) && live.includes(remedyWords) &&
+            !/start a new session|regions it missed|whole sphere/i.test(guide + live),
         `prior: a prior that does not fit asks for Fit without it, not a new session ("${guide}")`, live);
 
   await page.click('#fit');
@@ -1860,13 +1872,29 @@ async function partPrior(context) {
     const { afterFit } = await import('/static/guide.js');
     const { ISSUE_ADVICE } = await import('/static/issue_advice.js');
     return Object.keys(ISSUE_ADVICE).map((code) => [code, ISSUE_ADVICE[code], afterFit({
-      quality: { verdict: 'poor', issues: [{ code }] }, coverage: { regions_total: 100, regions_hit: 93 } }).next]);
+      quality: { verdict: 'poor', issues: [{ code, message: `${code} message` }] },
+      coverage: { regions_total: 100, regions_hit: 93 } }).next]);
   });
+  // PRIOR_MISMATCH without a remedy (a result of an older magcald) says its issue's message.
   const wrong = advice.filter(([code, words, next]) => (words ? !next.includes(words.replace('the regions', 'the 7 regions')) : /and in it/.test(next)) ||
-                                                    /regions it missed/.test(next) !== (code === 'LOW_COVERAGE'));
+                                                    /regions it missed/.test(next) !== (code === 'LOW_COVERAGE') ||
+                                                    (code === 'PRIOR_MISMATCH' && !next.includes('PRIOR_MISMATCH message')));
   check(advice.length === 9 && wrong.length === 0 && new Set(advice.map(([, , next]) => next)).size === 9,
         'prior: every issue code gets its own advice, the missed regions only for low coverage',
         JSON.stringify(wrong.length ? wrong : advice));
+  // Each remedy a mismatch can carry is said in its own words, and only the full rotation asks
+  // for a new session.
+  const remedies = await page.evaluate(async () => {
+    const { afterFit } = await import('/static/guide.js');
+    const { PRIOR_REMEDY_ADVICE } = await import('/static/issue_advice.js');
+    return Object.keys(PRIOR_REMEDY_ADVICE).map((remedy) => [remedy, PRIOR_REMEDY_ADVICE[remedy], afterFit({
+      quality: { verdict: 'poor', prior_remedy: remedy, issues: [{ code: 'PRIOR_MISMATCH', message: 'said' }] } }).next]);
+  });
+  const wrongRemedy = remedies.filter(([remedy, words, next]) => !next.includes(words) || next.includes('said') ||
+                                                                  /start a new session/.test(next) !== (remedy === 'full_rotation'));
+  check(remedies.length === 3 && wrongRemedy.length === 0,
+        'prior: each prior remedy gets its own advice, a new session only for a full rotation',
+        JSON.stringify(wrongRemedy.length ? wrongRemedy : remedies));
 
   // A verification of the next session goes when the one after it starts.
   await page.click('#start-form details.options summary');

@@ -1065,24 +1065,32 @@ TEST(SessionNames, ThePageHasWordsForEveryStopReasonOfTheTable) {
   EXPECT_EQ(page_codes, daemon_codes);
 }
 
+// The keys of one of issue_advice.js's tables, `export const NAME = {`, one entry a line:
+// `  key: 'words',` (quotes escaped inside) or `  key: null,`, keys matching `key`.
+std::set<std::string> page_advice_keys(const std::string& name, const std::string& key) {
+  const std::string page = read_text(MAGCAL_PAGE_ISSUE_ADVICE);
+  const std::string open = "export const " + name + " = {\n";
+  const auto begin = page.find(open);
+  EXPECT_NE(begin, std::string::npos) << "no " << name << " table in " << MAGCAL_PAGE_ISSUE_ADVICE;
+  if (begin == std::string::npos) return {};
+  const auto end = page.find("\n};", begin);
+  EXPECT_NE(end, std::string::npos);
+  if (end == std::string::npos) return {};
+  std::istringstream table(page.substr(begin + open.size(), end - begin - open.size()));
+  const std::regex entry("^  (" + key + R"(): ('([^'\\]|\\.)+'|null),$)");
+  std::set<std::string> keys;
+  for (std::string line; std::getline(table, line);) {
+    std::smatch match;
+    EXPECT_TRUE(std::regex_match(line, match, entry)) << "not one entry a line: " << line;
+    EXPECT_TRUE(keys.insert(match[1].str()).second) << match[1] << " twice";
+  }
+  return keys;
+}
+
 // The page has advice for every issue code a fit can give (web/static/issue_advice.js): its
 // table has a key for each to_string(IssueCode) and none other, with words or null.
 TEST(FitNames, ThePageHasAdviceForEveryIssueCode) {
-  const std::string page = read_text(MAGCAL_PAGE_ISSUE_ADVICE);
-  const std::string open = "export const ISSUE_ADVICE = {\n";
-  const auto begin = page.find(open);
-  ASSERT_NE(begin, std::string::npos) << "no ISSUE_ADVICE table in " << MAGCAL_PAGE_ISSUE_ADVICE;
-  const auto end = page.find("\n};", begin);
-  ASSERT_NE(end, std::string::npos);
-  std::istringstream table(page.substr(begin + open.size(), end - begin - open.size()));
-  // One entry a line: `  CODE: 'words',` (quotes escaped inside) or `  CODE: null,`.
-  const std::regex entry(R"(^  ([A-Z_]+): ('([^'\\]|\\.)+'|null),$)");
-  std::set<std::string> page_codes;
-  for (std::string line; std::getline(table, line);) {
-    std::smatch match;
-    ASSERT_TRUE(std::regex_match(line, match, entry)) << "not one entry a line: " << line;
-    EXPECT_TRUE(page_codes.insert(match[1].str()).second) << match[1] << " twice";
-  }
+  const std::set<std::string> page_codes = page_advice_keys("ISSUE_ADVICE", "[A-Z_]+");
   std::set<std::string> fit_codes;
   // prior_mismatch is the enum's last (fit.hpp).
   for (int code = 0; code <= static_cast<int>(magcal::fit::IssueCode::prior_mismatch); ++code)
@@ -1091,24 +1099,22 @@ TEST(FitNames, ThePageHasAdviceForEveryIssueCode) {
   EXPECT_EQ(page_codes, fit_codes);
 }
 
+// The page has words for every remedy a prior that no longer fits can ask for (issue_advice.js
+// PRIOR_REMEDY_ADVICE): a key for each to_string(PriorRemedy) and none other.
+TEST(FitNames, ThePageHasAdviceForEveryPriorRemedy) {
+  const std::set<std::string> page_remedies = page_advice_keys("PRIOR_REMEDY_ADVICE", "[a-z_]+");
+  std::set<std::string> fit_remedies;
+  // give_units is the enum's last (fit.hpp).
+  for (int remedy = 0; remedy <= static_cast<int>(magcal::fit::PriorRemedy::give_units); ++remedy)
+    fit_remedies.insert(magcal::fit::to_string(static_cast<magcal::fit::PriorRemedy>(remedy)));
+  EXPECT_EQ(fit_remedies.size(), 3u);
+  EXPECT_EQ(page_remedies, fit_remedies);
+}
+
 // The page has advice for every acceptance check a result can fail (issue_advice.js
 // ACCEPTANCE_ADVICE): a key for each of report's checks and field_mismatch, and none other.
 TEST(FitNames, ThePageHasAdviceForEveryAcceptanceCheck) {
-  const std::string page = read_text(MAGCAL_PAGE_ISSUE_ADVICE);
-  const std::string open = "export const ACCEPTANCE_ADVICE = {\n";
-  const auto begin = page.find(open);
-  ASSERT_NE(begin, std::string::npos)
-      << "no ACCEPTANCE_ADVICE table in " << MAGCAL_PAGE_ISSUE_ADVICE;
-  const auto end = page.find("\n};", begin);
-  ASSERT_NE(end, std::string::npos);
-  std::istringstream table(page.substr(begin + open.size(), end - begin - open.size()));
-  const std::regex entry(R"(^  ([a-z_]+): ('([^'\\]|\\.)+'|null),$)");
-  std::set<std::string> page_names;
-  for (std::string line; std::getline(table, line);) {
-    std::smatch match;
-    ASSERT_TRUE(std::regex_match(line, match, entry)) << "not one entry a line: " << line;
-    EXPECT_TRUE(page_names.insert(match[1].str()).second) << match[1] << " twice";
-  }
+  const std::set<std::string> page_names = page_advice_keys("ACCEPTANCE_ADVICE", "[a-z_]+");
   std::set<std::string> checks;
   for (const std::string& name : magcal::report::acceptance_check_names()) checks.insert(name);
   checks.insert("field_mismatch");  // fails a verification whatever the limits

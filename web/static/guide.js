@@ -4,7 +4,8 @@
 // fixed arrow beside it) and, on the map, a marker of the current direction. Directions are those of the coverage shown (the fit's
 // calibrated K (m − b) when there is one), in the sensor's axes.
 import { acceptanceState } from './acceptance.js';
-import { ACCEPTANCE_ADVICE, ISSUE_ADVICE, acceptanceAdvice, issueAdvice, refusalAdvice } from './issue_advice.js';
+import { ACCEPTANCE_ADVICE, ISSUE_ADVICE, acceptanceAdvice, issueAdvice, priorRemedyAdvice, refusalAdvice }
+  from './issue_advice.js';
 import { $, setText } from './format.js';
 import { prepare } from './canvas.js';
 
@@ -48,10 +49,11 @@ function axisName(d) {
 
 // What a fit of the stopped session says and what to do next, in the guidance's and the live
 // panel's words: {what: "verdict poor (low coverage), acceptance FAIL", next: "Start a new ..."}.
-// The advice follows the issues (issue_advice.js): a prior that no longer fits asks for a fit
-// without it, not for new samples (the other issues were judged with the prior's K, so they say
-// nothing of these samples' own fit). coverage: the session's, whose missed regions are counted
-// (the result's own when not given).
+// The advice follows the issues (issue_advice.js): a prior that no longer fits asks for what the
+// fit chose (quality.prior_remedy: a fit without the prior, or a full rotation when these samples
+// cover too little of the sphere), or says the issue's own message for a result without one; the
+// other issues were judged with the prior's K, so they say nothing of these samples' own fit.
+// coverage: the session's, whose missed regions are counted (the result's own when not given).
 export function afterFit(result, coverage = result && result.coverage) {
   const quality = (result && result.quality) || {};
   const verdict = quality.verdict || 'unknown';
@@ -65,8 +67,11 @@ export function afterFit(result, coverage = result && result.coverage) {
                `${failing.length ? ` (${failing.map(failedCheck).join('; ')})` : ''}`;
   if (codes.includes('PRIOR_MISMATCH')) {
     const prior = result.prior && result.prior.session_id ? ` of session ${result.prior.session_id}` : '';
-    return { what, next: `Do not use it: the prior's K${prior} no longer fits these samples (the soft iron ` +
-                         `changed); ${issueAdvice('PRIOR_MISMATCH')}.` };
+    const remedy = priorRemedyAdvice(quality.prior_remedy);
+    const why = quality.prior_remedy === 'give_units' ? '' : ' (the soft iron changed)';
+    const message = quality.issues.find((issue) => issue.code === 'PRIOR_MISMATCH').message;
+    return { what, next: `Do not use it: the prior's K${prior} no longer fits these samples${why}; ` +
+                         `${remedy || message}.` };
   }
   // The verdict's issues first, then what the station's failing checks ask; low coverage and
   // coverage_min both count the regions missed.

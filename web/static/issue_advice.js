@@ -4,9 +4,9 @@
 
 // By the issue's "code", the fit's spellings (to_string(IssueCode), fit/README.md "Verdict";
 // daemon_unit_test checks this table has exactly those keys). Each says what the next session
-// must do differently, null where the issue asks nothing of it; PRIOR_MISMATCH asks for no new
-// session (the samples are fine, the prior's K no longer fits them). One line each: that test
-// reads the keys from here.
+// must do differently, null where the issue asks nothing of it; PRIOR_MISMATCH's is the fit's
+// own choice (PRIOR_REMEDY_ADVICE below), so here it is null. One line each: that test reads
+// the keys from here.
 export const ISSUE_ADVICE = {
   LOW_COVERAGE: 'turn the device through the regions it missed',
   NEAR_PLANAR: 'tilt the device about more than one axis, not round in one plane only',
@@ -16,12 +16,27 @@ export const ISSUE_ADVICE = {
   ILL_CONDITIONED: 'move magnetised parts (screws, a speaker) away from the sensor unless they belong to the unit',
   FIELD_OUT_OF_RANGE: 'keep magnets and steel away from the sensor, and check that Fit\'s units are the samples\' own',
   MODEL_REDUCED: null,
-  PRIOR_MISMATCH: 'no new session is needed: press Fit, which fits these samples without a prior',
+  PRIOR_MISMATCH: null,
 };
 
 // The advice for an issue code, or null (none, or a code this page does not know).
 export function issueAdvice(code) {
   return Object.hasOwn(ISSUE_ADVICE, code) ? ISSUE_ADVICE[code] : null;
+}
+
+// What a prior that no longer fits asks for, by the result's quality.prior_remedy: the fit
+// chooses it from whether these samples cover enough of the sphere to fit K on their own
+// (to_string(PriorRemedy), fit/README.md "Prior"; daemon_unit_test checks this table has exactly
+// those keys). One line each: that test reads the keys from here.
+export const PRIOR_REMEDY_ADVICE = {
+  fit_without_prior: 'no new session is needed: press Fit, which fits these samples without a prior (they cover enough of the sphere to fit K on their own)',
+  full_rotation: 'start a new session and turn the device through the whole sphere, then Fit without a prior: these samples cover too little of it to fit K on their own',
+  give_units: 'check that Fit\'s units are the samples\' own: their field is more than 2 times off the prior\'s, as samples in another unit would be',
+};
+
+// The advice for a prior remedy, or null (a result without one, or one this page does not know).
+export function priorRemedyAdvice(remedy) {
+  return Object.hasOwn(PRIOR_REMEDY_ADVICE, remedy) ? PRIOR_REMEDY_ADVICE[remedy] : null;
 }
 
 // By the acceptance check's "name" (report/src/acceptance.cpp's table, README.md "Rig
