@@ -503,6 +503,8 @@ TEST_F(Fleet, FitWithAPriorKeepsTheEarlierShapeAndReportsAPriorThatNoLongerFits)
     ASSERT_EQ(mismatch.status, 200) << mismatch.body;
     EXPECT_TRUE(has_issue(mismatch.json(), "PRIOR_MISMATCH")) << mismatch.json()["quality"].dump(2);
     EXPECT_EQ(mismatch.json()["quality"]["verdict"], "poor");
+    // A 60 deg cap covers too little of the sphere to fit K without the prior.
+    EXPECT_EQ(mismatch.json()["quality"].value("prior_remedy", ""), "full_rotation");
   }
   // A damaged result in the state dir is refused as a prior, with the reason.
   const fs::path file = state() / "sessions" / full / "result.json";
