@@ -460,6 +460,8 @@ json DaemonService::status() {
         {"bridge",
          device_routes_ ? device_routes_->status_json(no_commands.has_value()) : json(nullptr)},
         {"commands_unavailable", no_commands ? json(*no_commands) : json(nullptr)},
+        {"self_test", device_routes_ ? device_routes_->self_test_status_json()
+                                     : json{{"running", false}, {"latest", nullptr}}},
         {"error", device.error ? json(*device.error) : json(nullptr)}}},
       {"session", std::move(store["session"])},
       {"counters", counters},

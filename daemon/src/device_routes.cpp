@@ -472,7 +472,18 @@ Reply DeviceRoutes::configure(const json& body) {
   return device();
 }
 
+json DeviceRoutes::self_test_status_json() const {
+  std::lock_guard lock(mutex_);
+  return {{"running", self_tests_running_.load() > 0}, {"latest", latest_self_test_}};
+}
+
 Reply DeviceRoutes::self_test() {
+  // Counted from the request: one waiting behind other commands is running for its client.
+  ++self_tests_running_;
+  struct Done {
+    std::atomic<int>& running;
+    ~Done() { --running; }
+  } done{self_tests_running_};
   if (auto error = commands_unavailable()) return *error;
   if (const auto id = device_.identity(); id && id->chip == protocol::Chip::qmc5883l)
     return api_error(501, ApiError::not_supported,
@@ -524,6 +535,7 @@ Reply DeviceRoutes::self_test() {
     session_tests_locked(session).list.push_back(out);
     store_session_tests_locked(session);
   }
+  latest_self_test_ = {{"at", out["at"]}, {"pass", out["pass"]}, {"session_id", out["session_id"]}};
   return json_reply(200, std::move(out));
 }
 

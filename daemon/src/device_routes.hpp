@@ -10,6 +10,7 @@
 // Both files are read back at start; a session's is only appended to.
 #pragma once
 
+#include <atomic>
 #include <chrono>
 #include <filesystem>
 #include <functional>
@@ -70,6 +71,10 @@ class DeviceRoutes {
   // when `commands_unavailable`: /device would be a 501), no command sent. The caller passes
   // the reason it shows beside it, so one reply cannot contradict itself.
   nlohmann::json status_json(bool commands_unavailable) const;
+  // /status device.self_test: whether a POST /selftest waits for the bridge now and the newest
+  // answered since start ({at, pass, session_id}, null before one), so a page shows a test that
+  // another client runs, also while a session collects, without asking the bridge.
+  nlohmann::json self_test_status_json() const;
   // Why the device takes no commands (a text format, identify unanswered), null if it may.
   // /status device.commands_unavailable and every command route's 501 both say this.
   std::optional<std::string> commands_unavailable_reason() const;
@@ -115,8 +120,8 @@ class DeviceRoutes {
   SessionStore& store_;
   const StateDir state_dir_;
   const WallClock now_;
-  std::function<double()> simulator_rate_hz_;    // empty unless the device is the simulator
-  mutable std::mutex mutex_;                     // guards self_tests_ and pending_
+  std::function<double()> simulator_rate_hz_;  // empty unless the device is the simulator
+  mutable std::mutex mutex_;                   // guards self_tests_, pending_ and latest_self_test_
   std::map<std::string, SelfTests> self_tests_;  // session id -> its results, as in its file
   SelfTests pending_;  // run while no session collected, each with the bridge it ran on
   // The unit the pending tests not marked not_taken ran on (all of them: a test of another
@@ -129,6 +134,8 @@ class DeviceRoutes {
     bool handed = false;  // given to store_.store_document (its file could be read)
   };
   std::map<std::string, Taken> taken_unsaved_;  // by session id
+  std::atomic<int> self_tests_running_{0};      // POST /selftest requests not answered yet
+  nlohmann::json latest_self_test_;             // {at, pass, session_id} of the newest answered
   // Self-test files that could not be read, with what storage.unreadable says of each.
   std::map<std::filesystem::path, std::string> unreadable_;
 };

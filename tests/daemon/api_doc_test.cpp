@@ -75,8 +75,8 @@ std::string difference(const Keys& code, const Keys& doc) {
   return "in the daemon's reply only:" + code_only + "\nin web/API.md only:" + doc_only;
 }
 
-// A daemon on the simulator, with a hook (so its metrics show) and one fitted session, so that
-// every optional part of /status is an object rather than null.
+// A daemon on the simulator, with a hook (so its metrics show), one fitted session and a
+// self-test, so that every optional part of /status is an object rather than null.
 class ApiDoc : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -97,6 +97,8 @@ class ApiDoc : public ::testing::Test {
     ASSERT_EQ(daemon_->post("/stop").status, 200);
     const auto fit = daemon_->post("/fit");
     ASSERT_EQ(fit.status, 200) << fit.body;
+    const auto self_test = daemon_->post("/selftest");
+    ASSERT_EQ(self_test.status, 200) << self_test.body;
   }
 
   std::unique_ptr<DaemonProcess> daemon_;
