@@ -16,7 +16,8 @@
 // marked stale at once, buttons disabled, retries back off, and all is live again afterwards;
 // the stopped session's map says why it shows an estimate.
 // Part 4 (cap=45): the guidance names the missing hemisphere in the sensor's terms; the history
-// row of the collecting session follows it; after a stop and a fit it speaks of the verdict.
+// row of the collecting session follows it; after a stop and a fit it speaks of the verdict, and
+// the live card shows the fit's numbers, not the last live fit's.
 // Part 8 (a bridge on a pty, frozen then killed): the guidance says the device is gone, asks to
 // replug it and asks for no pose.
 // Part 6 (--units mG): every unit the page shows is the daemon's, as /status names it.
@@ -955,6 +956,31 @@ async function partGuidance(context) {
             (verdict === 'good' || /Start a new session/i.test(guideFitted)) &&
             liveFitted.includes(`fitted: verdict ${verdict}`) && !/Fit to calibrate/.test(liveFitted),
         `guidance: after a fit the guide and the live panel speak of its verdict ("${guideFitted}"; "${liveFitted}")`);
+  // The card shows the fit's numbers, as the result and the coverage card do, not the last live
+  // fit's (a final fit counts its own inliers), and says whose they are.
+  const fittedResult = await apiJson(base, '/result');
+  const percentOf = (fraction) => (100 * fraction).toFixed(0);
+  const cardNow = () => page.evaluate(() => ({
+      state: document.getElementById('live-card').dataset.state, title: document.getElementById('live-title').textContent,
+      coverage: document.getElementById('live-coverage').textContent, card: document.getElementById('coverage-pct').textContent,
+      result: document.getElementById('result-coverage').textContent,
+      b: [0, 1, 2].map((i) => document.getElementById(`live-b-${i}`).textContent),
+      facts: document.getElementById('live-facts').textContent, checks: document.querySelectorAll('#live-checks tr').length,
+  }));
+  let card = await cardNow();
+  try {
+    await waitFor('the live card to show the fit', async () =>
+      (card = await cardNow()).coverage === percentOf(fittedResult.coverage.fraction), 5000);
+  } catch (_) {
+    // reported by the check below, with what the card shows
+  }
+  check(card.title === 'Fit of the stopped session' && card.coverage === percentOf(fittedResult.coverage.fraction) &&
+            card.card === `${card.coverage} %` && agrees(card.result, fittedResult.coverage.fraction) &&
+            card.b.every((shown, i) => agrees(shown.split('±')[0].trim(), fittedResult.calibration.b[i])) &&
+            card.facts.includes(`${fittedResult.samples.total} samples`) && card.checks === 0,
+        `guidance: after the fit the live card shows the fit's coverage ${card.coverage} % and b, as the coverage card ` +
+            `(${card.card}) and the result do ("${card.title}")`, `${JSON.stringify(card)}; result coverage ` +
+            `${fittedResult.coverage.fraction}`);
   await checkAxe(page, 'session stopped by the daemon, then fitted');
   check(problems.length === 0, 'guidance: no page errors or requests leaving the rig', problems.join('; '));
   await page.close();

@@ -1,7 +1,10 @@
 // The live fit while collecting (the daemon fits a snapshot every ~2 s; /status "live_fit"):
 // b, the field, σ, every quality figure beside its limit, and "ready to stop" once all pass.
-// After a stop it is labelled the stopped session's last live fit, with what to do next (once
-// the session is fitted, what its verdict says); while the device is gone it says so first.
+// After a stop it is labelled the stopped session's last live fit, with what to do next; once
+// the session is fitted it shows that fit's figures instead, labelled so (a final fit counts its
+// own inliers, so its coverage differs from the live fit's, and the result, the map and the
+// coverage card show the fit's), and what its verdict says. While the device is gone it says so
+// first.
 // Shown only for the session on screen; its K, b calibrate the plotted cloud until a fit of
 // this session's own replaces it (result.js decides which calibration the plots use).
 import { $, escapeHtml, fmt, fmtPm, fromMicrotesla, setText, unitName } from './format.js';
@@ -63,13 +66,13 @@ export function onStatus(status, situation = {}) {
   coverage = situation.coverage || null;
   // After a stop the live fit is the session's last one: nothing is "ready to stop" any more.
   const stopped = Boolean(live) && !collecting;
-  card.dataset.state = !live ? 'none' : stopped ? 'stopped' : readyToStop() ? 'ready' : 'not-ready';
+  card.dataset.state = fitted ? 'fitted' : !live ? 'none' : stopped ? 'stopped' : readyToStop() ? 'ready' : 'not-ready';
   card.dataset.device = gone ? 'gone' : '';
   const key = `${live ? `${live.session_id} ${live.samples}` : 'none'} ${collecting} ${gone} ${fitted ? fitted.seq : ''} ${refusal ? refusal.code : ''} ${coverage ? coverage.regions_hit : ''} ${coverageMin}`;
   if (card.dataset.key === key) return;
   card.dataset.key = key;
-  setText('live-title', stopped ? 'Last live fit of the stopped session' : 'Live fit');
-  render(collecting, { stopReason: stopped ? session.stop_reason : null, gone, fitted, refusal });
+  setText('live-title', fitted ? 'Fit of the stopped session' : stopped ? 'Last live fit of the stopped session' : 'Live fit');
+  render(collecting, { stopReason: stopped || fitted ? session.stop_reason : null, gone, fitted, refusal });
 }
 
 // Whether the live fit reaches the station's coverage_min (true when it sets none).
@@ -88,13 +91,22 @@ function afterStop(stopReason, fitted, refusal) {
   if (refusal) return `Session stopped${why}, and ${afterRefusal(refusal)} This was its last live fit.`;
   if (fitted) {
     const { what, next } = afterFit(fitted.result, coverage || undefined);
-    return `Session stopped${why}, then fitted: ${what}. This was its last live fit. ${next}`;
+    return `Session stopped${why}, then fitted: ${what}. ${next}`;
   }
   return `Session stopped${why}. This was its last live fit: Fit to calibrate it, or Start a new session.`;
 }
 
 function render(collecting, { stopReason, gone, fitted, refusal }) {
   const ready = $('live-ready');
+  if (fitted) {
+    // The live fit's figures and checks are left out: the verdict and acceptance said here are
+    // the fit's, and the result has no per-check values.
+    const r = fitted.result;
+    ready.textContent = afterStop(stopReason, fitted, null);
+    renderFacts(r, `${r.samples.total} samples (${escapeHtml(r.calibration.model)}, the session's fit)`);
+    $('live-checks').innerHTML = '';
+    return;
+  }
   const stopped = !collecting && live;
   // While collecting with the device gone no turn is recorded: say so before any advice.
   const away = collecting && gone ? `${gone} before turning further. ` : '';
@@ -115,13 +127,8 @@ function render(collecting, { stopReason, gone, fitted, refusal }) {
   }
   const failing = live.quality.checks.filter((c) => !c.pass).map((c) => checkName(c.code));
   if (coverageShort()) failing.push(coverageShort());
-  // The fit of the stopped session is judged again by the station: its own coverage_min counts.
-  const fittedShort = fitted && fitted.result && fitted.result.acceptance &&
-                      (fitted.result.acceptance.checks || []).some((c) => c.name === 'coverage_min' && !c.pass);
-  const allPass = readyToStop() && !fittedShort;
   if (stopped) {
-    ready.textContent = `${afterStop(stopReason, fitted, refusal)} ${allPass ? 'Its coverage and quality passed.'
-      : live.ready_to_stop && fittedShort && !coverageShort() ? 'Its quality passed; its fit\'s coverage did not reach the station\'s limit.'
+    ready.textContent = `${afterStop(stopReason, fitted, refusal)} ${readyToStop() ? 'Its coverage and quality passed.'
       : `Not there: ${failing.join(', ') || 'not all checks pass'}.`}`;
   } else if (away) {
     // What was collected is kept: Stop and Fit need no device.
@@ -131,16 +138,8 @@ function render(collecting, { stopReason, gone, fitted, refusal }) {
     ready.textContent = readyToStop() ? 'Ready to stop: coverage and quality pass — press Stop, then Fit.'
                                 : `Keep turning: ${failing.join(', ') || 'not all checks pass'} not there yet.`;
   }
-  const unit = unitName(live.units);
-  const u = unit ? ` ${escapeHtml(unit)}` : '';
-  const c = live.calibration;
-  const b = c.b.map((v, i) => `<span id="live-b-${i}">${fmtPm(v, c.b_stddev[i])}</span>`).join(', ');
-  $('live-facts').innerHTML =
-      `<dt>fitted on</dt><dd><span id="live-samples">${live.samples}</span> samples (${escapeHtml(live.calibration.model)}, ${live.fit_ms.toFixed(0)} ms)</dd>` +
-      `<dt>b</dt><dd>(${b})${u}</dd>` +
-      `<dt>field</dt><dd><span id="live-field">${fmtPm(c.field_radius, c.field_radius_stddev)}</span>${u}</dd>` +
-      `<dt>noise σ</dt><dd><span id="live-sigma">${fmt(live.noise.sigma, 3)}</span>${u}</dd>` +
-      `<dt>coverage</dt><dd><span id="live-coverage">${(100 * live.coverage.fraction).toFixed(0)}</span> % (${live.coverage.regions_hit} of ${live.coverage.regions_total} regions)</dd>`;
+  renderFacts(live, `<span id="live-samples">${live.samples}</span> samples ` +
+                    `(${escapeHtml(live.calibration.model)}, ${live.fit_ms.toFixed(0)} ms)`);
   $('live-checks').innerHTML =
       '<tr><th scope="col">figure</th><th scope="col">now</th><th scope="col">limit</th><th scope="col">status</th></tr>' +
       live.quality.checks.map((check) => {
@@ -154,4 +153,20 @@ function render(collecting, { stopReason, gone, fitted, refusal }) {
         : `<tr data-code="coverage_min" data-pass="${coverageMet()}"><td>coverage (station's coverage_min)</td>` +
           `<td>${percent(live.coverage.fraction)}</td><td>≥ ${percent(coverageMin)}</td>` +
           `<td>${coverageMet() ? '✓ pass' : stopped ? '✗ fail' : '✗ not yet'}</td></tr>`);
+}
+
+// The card's figures of one fit, the live fit's or the session's result (both have calibration,
+// noise, coverage and units as `magcal fit` writes them); fittedOn: the first row's HTML.
+function renderFacts(fit, fittedOn) {
+  const unit = unitName(fit.units);
+  const u = unit ? ` ${escapeHtml(unit)}` : '';
+  const c = fit.calibration;
+  const b = c.b.map((v, i) => `<span id="live-b-${i}">${fmtPm(v, c.b_stddev[i])}</span>`).join(', ');
+  $('live-facts').innerHTML =
+      `<dt>fitted on</dt><dd>${fittedOn}</dd>` +
+      `<dt>b</dt><dd>(${b})${u}</dd>` +
+      `<dt>field</dt><dd><span id="live-field">${fmtPm(c.field_radius, c.field_radius_stddev)}</span>${u}</dd>` +
+      `<dt>noise σ</dt><dd><span id="live-sigma">${fmt(fit.noise.sigma, 3)}</span>${u}</dd>` +
+      `<dt>coverage</dt><dd><span id="live-coverage">${(100 * fit.coverage.fraction).toFixed(0)}</span> % ` +
+      `(${fit.coverage.regions_hit} of ${fit.coverage.regions_total} regions)</dd>`;
 }
