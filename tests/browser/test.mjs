@@ -36,8 +36,9 @@
 // issue code has its own advice; "sensor now" is current only while collecting; a verification
 // goes when the next session starts.
 // Part 11 (streams): a fifth page over the stream limit says too many pages are open, reads
-// /status meanwhile with its buttons usable, and goes live once a stream closes; behind a relay
-// that holds traffic the pill says "trying now" while an attempt hangs.
+// /status meanwhile with its buttons usable (a refused Stop shows beside the state it is about,
+// read at the error), and goes live once a stream closes; behind a relay that holds traffic the
+// pill says "trying now" while an attempt hangs.
 // Part 12 (auto-stop at 60 %): the card, the map, the guidance and the history show the session's
 // one coverage, the figure it stopped on, as /status does; then the result's; an estimate is said
 // to be one.
@@ -1970,7 +1971,7 @@ async function partStreams(context) {
   check(refused.status === 503 && (await refused.json()).error.code === 'TOO_MANY_STREAMS',
         `streams: a fifth stream is refused (${refused.status}, Retry-After ${refused.headers.get('retry-after')})`);
   const page = await context.newPage();
-  const problems = watchPage(page, 'streams', true, '503');
+  const problems = watchPage(page, 'streams', true, '503|409');
   await page.goto(`${base}/`);
   await waitFor('the page over the limit', async () => (await data(page, 'body', 'connection')) === 'full', 15000);
   await waitFor('the status read instead', async () => (await text(page, '#state')) === 'idle', 10000);
@@ -1989,6 +1990,35 @@ async function partStreams(context) {
   await waitFor('Start from the page over the limit', async () => (await apiJson(base, '/status')).state !== 'idle', 10000);
   await waitFor('the page to show the session', async () => ['collecting', 'stopped'].includes(await text(page, '#state')), 10000);
   check(await page.locator('#error').isHidden(), `streams: Start works from the page over the limit (${await text(page, '#state')})`);
+  // Another client stops a session between two of the page's reads of /status, and the page's
+  // Stop is refused (409): beside the error the page shows the state the refusal is about, read
+  // at the error (no new stream attempt read it), and keeps the error through the next read.
+  await waitFor('the page\'s session to stop', async () => (await text(page, '#state')) === 'stopped', 15000);
+  let refusedStop = null;
+  for (let attempt = 0; attempt < 5 && !refusedStop; attempt++) {
+    await apiPost(base, '/start', {}, { label: 'browser streams, another client' });
+    await waitFor('the page to read the session', async () => (await text(page, '#state')) === 'collecting', 10000);
+    await apiPost(base, '/stop', {}, {});
+    const reads = Number(await data(page, 'body', 'streamAttempts'));
+    if ((await text(page, '#state')) !== 'collecting') continue;  // the page read /status meanwhile
+    await page.locator('#stop').evaluate((button) => {
+      button.disabled = false;
+      button.click();
+    });
+    const seen = await waitFor('the refused Stop', () => page.evaluate(() => {
+      const error = document.getElementById('error');
+      return error.hidden ? null : { error: error.textContent, state: document.getElementById('state').textContent,
+                                     reads: Number(document.body.dataset.streamAttempts) };
+    }), 5000, 20);
+    if (seen.reads !== reads) continue;  // a read of /status came before the error
+    refusedStop = seen;
+  }
+  check(refusedStop && /^stop: NOT_COLLECTING: /.test(refusedStop.error) && refusedStop.state === 'stopped',
+        `streams: a refused Stop is shown beside the state it is about, read at once ("${refusedStop && refusedStop.error}" ` +
+            `beside "${refusedStop && refusedStop.state}")`, JSON.stringify(refusedStop));
+  await waitFor('the next read of /status', async () => Number(await data(page, 'body', 'streamAttempts')) > refusedStop.reads, 10000);
+  check(!(await page.locator('#error').isHidden()) && await text(page, '#state') === 'stopped',
+        'streams: the refusal stays through the next read of /status, the state unchanged');
   streams.pop().abort();
   await waitFor('the page to go live', async () => (await data(page, 'body', 'connection')) === 'live', 15000);
   check(await page.locator('#conn-banner').isHidden() && await text(page, '#stream') === 'live',

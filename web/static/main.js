@@ -38,24 +38,31 @@ let renderedAt = 0;
 let renderedKey = '';
 let renderTimer = 0;
 
+const statusKey = (status) => `${status.state} ${status.session ? status.session.id : ''} ` +
+                               `${status.latest_result ? status.latest_result.result_seq : ''}`;
+
 function onStatus(status) {
   lastStatus = status;
   statusCount += 1;
   document.body.dataset.statusCount = String(statusCount);
-  const key = `${status.state} ${status.session ? status.session.id : ''} ` +
-              `${status.latest_result ? status.latest_result.result_seq : ''}`;
+  const key = statusKey(status);
   const wait = renderedAt + RENDER_EVERY_MS - Date.now();
   if (key !== renderedKey || wait <= 0 || reconnectedPending) {
-    clearTimeout(renderTimer);
-    renderTimer = 0;
-    renderedKey = key;
-    render(status);
+    renderNow(status);
   } else if (!renderTimer) {
     renderTimer = setTimeout(() => {
       renderTimer = 0;
       render(lastStatus);
     }, wait);
   }
+}
+
+function renderNow(status) {
+  clearTimeout(renderTimer);
+  renderTimer = 0;
+  lastStatus = status;
+  renderedKey = statusKey(status);
+  render(status);
 }
 
 function render(status) {
@@ -146,8 +153,16 @@ async function post(path, body, onOk = null) {
       const code = text.split(':')[0];
       // Another client's session: the state it describes is the one the next status brings, so
       // it stays until the operator acts, naming the session, lest it be taken for this page's.
-      if (code === 'ALREADY_COLLECTING') showError(`${what}: ${await whoCollects()} (${text})`, code);
-      else showError(`${what}: ${text}`, code, state);
+      if (code === 'ALREADY_COLLECTING') {
+        showError(`${what}: ${await whoCollects()} (${text})`, code);
+        return;
+      }
+      // The daemon refused for its state now, which the page may not have heard of yet (the
+      // stream over its limit reads /status every 2 s): read it, so what the page shows beside
+      // the error is that state, and the error stays until it changes.
+      const now = await statusNow();
+      showError(`${what}: ${text}`, code, now ? now.state : state);
+      if (now) renderNow(now);
       return;
     }
     clearError();
@@ -161,17 +176,23 @@ async function post(path, body, onOk = null) {
   }
 }
 
-// Which session collects now, from /status, for a refused Start.
-async function whoCollects() {
+// GET /status, or null when it cannot be read (the error is then shown with the state before).
+async function statusNow() {
   try {
     const response = await api('/status');
-    const session = response.ok ? (await response.json()).session : null;
-    if (session && session.state === 'collecting') {
-      return `refused: another client started session ${session.id}${session.label ? ` (${session.label})` : ''}, ` +
-             'which is collecting now; this page started none';
-    }
+    return response.ok ? await response.json() : null;
   } catch (_) {
-    // the daemon's own words follow
+    return null;
+  }
+}
+
+// Which session collects now, from /status, for a refused Start.
+async function whoCollects() {
+  const status = await statusNow();
+  const session = status ? status.session : null;
+  if (session && session.state === 'collecting') {
+    return `refused: another client started session ${session.id}${session.label ? ` (${session.label})` : ''}, ` +
+           'which is collecting now; this page started none';
   }
   return 'refused: another client started a session, which is collecting now; this page started none';
 }
