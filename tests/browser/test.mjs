@@ -45,7 +45,8 @@
 // Part 13 (devicestate: bridges on ptys): a bridge sending heartbeats is said to have no sensor,
 // refused text lines are said with the daemon's reason, neither is to be replugged; a text device
 // is not asked GET /device; a Start refused for another client's session stays until the
-// operator acts; the self-test panel follows a bridge gone silent and another client's self-test.
+// operator acts; the self-test panel follows a bridge gone silent and another client's self-test,
+// between sessions and, running and then with its readings, during one.
 // Part 14 (station limits a good verdict fails): "ready to stop" waits for coverage_min; a fit
 // failing them names each failing check with its advice; Verify names the target field; a
 // refused Fit says what it asks.
@@ -1223,6 +1224,57 @@ async function partDeviceState(context) {
   await waitFor('the other client\'s self-test on the panel', async () => (await data(page, '#selftest-kept', 'pending')) === '1', 20000);
   check(/^A self-test is waiting for the next session on /.test(await text(page, '#selftest-kept')),
         `device state: a self-test run by another client shows on the panel ("${await text(page, '#selftest-kept')}")`);
+  // While a session collects, another client's self-test shows as it runs and then with its
+  // readings, as /status device.self_test reports it, before the session ends.
+  const collecting = await apiPost(rig.base, '/start', {}, { label: 'browser self-test elsewhere' });
+  await waitFor('collecting', async () => (await text(page, '#state')) === 'collecting');
+  // Once the session took the pending test, the page asks the bridge nothing more while it
+  // collects and no self-test is new (each GET /device is a command round trip).
+  await waitFor('the session to take the pending self-test', async () => (await data(page, '#selftest-kept', 'pending')) === '0', 20000);
+  let deviceAsks = 0;
+  const countAsks = (request) => {
+    if (new URL(request.url()).pathname === '/device') deviceAsks += 1;
+  };
+  page.on('request', countAsks);
+  const heardAt = Number(await data(page, 'body', 'statusCount'));
+  await waitFor('eight more statuses', async () => Number(await data(page, 'body', 'statusCount')) >= heardAt + 8);
+  page.off('request', countAsks);
+  check(deviceAsks === 0, `device state: while collecting with no new self-test the page asks GET /device ${deviceAsks} times`);
+  const during = await apiPost(rig.base, '/selftest', {}, undefined);
+  const readings = async () => page.evaluate(() => ['x', 'y', 'z'].map((axis) =>
+    [document.getElementById(`selftest-pos-${axis}`), document.getElementById(`selftest-neg-${axis}`)]
+        .map((td) => (td ? Number.parseInt(td.textContent, 10) : null))));
+  const want = ['x', 'y', 'z'].map((axis) => [during.positive_bias[axis], during.negative_bias[axis]]);
+  try {
+    await waitFor('the other client\'s self-test readings', async () =>
+      JSON.stringify(await readings()) === JSON.stringify(want) &&
+      (await text(page, '#selftest-limits')).includes(`kept with session ${collecting.id}`), 10000);
+  } catch (_) {
+    // reported by the check below
+  }
+  check(JSON.stringify(await readings()) === JSON.stringify(want) && during.session_id === collecting.id &&
+            await text(page, '#selftest-verdict') === (during.pass ? 'pass' : 'FAIL') &&
+            (await text(page, '#selftest-limits')).includes(`kept with session ${collecting.id}`) &&
+            (await text(page, '#state')) === 'collecting',
+        `device state: another client's self-test during a session shows its readings and verdict while it collects ` +
+            `("${await text(page, '#selftest-verdict')}", ${JSON.stringify(await readings())})`);
+  // One that waits for a frozen bridge (504 after 2 s) is said to be running meanwhile: every
+  // word of the verdict is recorded in the page as it changes.
+  await page.evaluate(() => {
+    const verdict = document.getElementById('selftest-verdict');
+    window.magcalVerdicts = [verdict.textContent];
+    new MutationObserver(() => window.magcalVerdicts.push(verdict.textContent))
+        .observe(verdict, { childList: true, characterData: true, subtree: true });
+  });
+  sim.kill('SIGSTOP');
+  const frozen = await fetch(`${rig.base}/selftest`, { method: 'POST' });
+  sim.kill('SIGCONT');
+  const verdicts = await page.evaluate(() => window.magcalVerdicts);
+  await waitFor('the verdict back', async () => (await text(page, '#selftest-verdict')) === (during.pass ? 'pass' : 'FAIL'), 10000);
+  check(frozen.status === 504 && verdicts.includes('running… (asked by another client)'),
+        `device state: another client's self-test is said to be running while it waits (${verdicts.join(' → ')}), ` +
+            'then the newest result again', `status ${frozen.status}`);
+  await apiPost(rig.base, '/stop', {}, {});
   check(problems.length === 0, 'device state, refused start and self-tests: no page errors', problems.join('; '));
   await page.close();
   await rig.stop();

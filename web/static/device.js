@@ -6,6 +6,8 @@
 // sessions waits for the next one (/device `pending_self_tests`): the panel says so until a
 // session takes it, then names the session that keeps it; one the daemon will let no session
 // take (`not_taken`: the unit may have changed since) is said so, with the daemon's reason.
+// A self-test another client runs shows too, while it runs and then its readings, as /status
+// `device.self_test` reports it: the panel always shows the newest self-test the daemon has.
 import { api } from './api.js';
 import { $, clockTime, escapeHtml, keepFocus, setText } from './format.js';
 import { NO_SENSOR } from './state.js';
@@ -17,6 +19,8 @@ let loading = false;  // a GET /device is in flight
 let sessionKey = null; // the session /status named when `device` was fetched
 let healthKey = null;  // /status device stale and sensor when `device` was fetched
 let loadedAt = 0;      // Date.now() when the last GET /device ended
+let selfTestKey = null; // `at` of /status device.self_test.latest when `device` was fetched
+let shownTest = null;   // the self-test whose readings the panel shows (a /selftest reply)
 let view = { reachable: false, collecting: false, connected: false, session: null, noCommands: null };
 
 // Plain words for the daemon's error codes (web/API.md "Device"), the first row whose code and
@@ -83,6 +87,8 @@ export function onStatus(status) {
   const key = `${d.connected ? 'on' : 'off'} ${JSON.stringify(d.bridge ?? null)} ${view.noCommands}`;
   const session = status.session ? status.session.id : '';
   const health = `${d.stale} ${d.sensor}`;
+  const selfTest = d.self_test || {};
+  const latestTest = selfTest.latest ? selfTest.latest.at : null;
   // A silent bridge would only time out (504): it is asked again once it sends. One sending
   // heartbeats answers (its sensor is missing, not its bridge).
   const silent = d.stale && d.sensor !== 'none';
@@ -92,6 +98,7 @@ export function onStatus(status) {
     bridgeKey = key;
     sessionKey = session;
     healthKey = health;
+    selfTestKey = latestTest;
     if (asks) load();
     else if (d.connected && !view.noCommands) bridgeKey = null;  // silent: asked once it sends
     else {
@@ -100,14 +107,30 @@ export function onStatus(status) {
       if ($('device-message').dataset.what === 'device') say('', null);
     }
   } else if (asks && !busy && !loading &&
-             (session !== sessionKey || health !== healthKey || takesPending() || reloadDue())) {
+             (session !== sessionKey || health !== healthKey || latestTest !== selfTestKey || takesPending() ||
+              reloadDue())) {
     sessionKey = session;
     healthKey = health;
+    selfTestKey = latestTest;
     load(false);
   }
+  runningElsewhere = Boolean(selfTest.running) && !runningHere;
+  renderVerdict();
   // "A session is collecting" stops being true when it stops.
   if (!view.collecting && $('device-message').dataset.code === 'COLLECTING') say('', null);
   renderControls();
+}
+
+// The verdict beside the button: this page's self-test while it runs, else another client's
+// while /status says one runs, else the verdict of the test shown below.
+let runningHere = false;
+let runningElsewhere = false;
+function renderVerdict() {
+  const verdict = $('selftest-verdict');
+  const test = runningHere || runningElsewhere ? null : shownTest;
+  setText('selftest-verdict', runningHere ? 'running…' : runningElsewhere ? 'running… (asked by another client)'
+                                : test ? (test.pass ? 'pass' : 'FAIL') : '');
+  verdict.dataset.pass = test ? String(test.pass) : '';
 }
 
 // Between sessions, in a tab that is seen: a GET /device is one command round trip to the bridge.
@@ -143,6 +166,7 @@ async function load(clear = true) {
     }
     device = await response.json();
     render();
+    showNewest();
     if (clear || $('device-message').dataset.what === 'device') say('', null);
   } catch (_) {
     // the connection state says the daemon is unreachable; the next status retries
@@ -298,10 +322,20 @@ function renderKept() {
   setText('selftest-kept', sentences.join(' '));
 }
 
+// The newest self-test GET /device lists (kept or pending, another client's too), when it is
+// newer than the one shown.
+function showNewest() {
+  const at = (test) => Date.parse(test.at) || 0;
+  const tests = [...(device.self_tests || []), ...(device.pending_self_tests || [])];
+  const newest = tests.reduce((a, t) => (!a || at(t) > at(a) ? t : a), null);
+  if (newest && newest.positive_bias && (!shownTest || at(newest) > at(shownTest))) renderSelfTest(newest);
+}
+
 function selfTest() {
-  setText('selftest-verdict', 'running…');
-  $('selftest-verdict').dataset.pass = '';
+  runningHere = true;
+  renderVerdict();
   return request('self-test', '/selftest', undefined, (reply) => {
+    selfTestKey = reply.at;  // this page's own: no GET /device for it
     renderSelfTest(reply);
     // Kept as the daemon keeps it: pending between sessions, else with the collecting session.
     if (device) {
@@ -310,7 +344,8 @@ function selfTest() {
       renderKept();
     }
   }).finally(() => {
-    if ($('selftest-verdict').textContent === 'running…') setText('selftest-verdict', '');
+    runningHere = false;
+    renderVerdict();
   });
 }
 
@@ -318,10 +353,9 @@ function selfTest() {
 function renderSelfTest(reply) {
   const out = $('selftest-result');
   out.hidden = false;
+  shownTest = reply;
   const { low, high, units } = reply.limits;
-  const verdict = $('selftest-verdict');
-  verdict.textContent = reply.pass ? 'pass' : 'FAIL';
-  verdict.dataset.pass = String(reply.pass);
+  renderVerdict();
   const inside = (v, sign) => sign * v >= low && sign * v <= high;
   const rows = ['x', 'y', 'z'].map((axis) => {
     const p = reply.positive_bias[axis];
