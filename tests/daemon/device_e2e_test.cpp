@@ -194,6 +194,8 @@ TEST(DeviceApi, TheSimulatorIdentifiesAndChangesRateBetweenSessions) {
 
 TEST(DeviceApi, SelfTestPassesOnTheHealthySimulatorAndIsKeptWithTheSession) {
   auto daemon = start_daemon({"--device", "sim:rate=75"});
+  EXPECT_EQ(daemon->status()["device"]["self_test"],
+            json({{"running", false}, {"latest", nullptr}}));
   ASSERT_EQ(daemon->post("/start", "{}").status, 201);
   const auto reply = daemon->post("/selftest");
   ASSERT_EQ(reply.status, 200) << reply.body;
@@ -216,6 +218,11 @@ TEST(DeviceApi, SelfTestPassesOnTheHealthySimulatorAndIsKeptWithTheSession) {
   const auto device = daemon->get("/device");
   ASSERT_EQ(device.status, 200);
   EXPECT_EQ(device.json()["self_tests"].size(), 1u);
+  // /status names it, so a page learns of it without asking the bridge.
+  EXPECT_EQ(daemon->status()["device"]["self_test"],
+            json({{"running", false},
+                  {"latest",
+                   {{"at", result["at"]}, {"pass", true}, {"session_id", result["session_id"]}}}}));
 }
 
 // The session id POST /start gives at `when` with session counter `number` (SessionStore).
