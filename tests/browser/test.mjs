@@ -16,7 +16,8 @@
 // marked stale at once, buttons disabled, retries back off, and all is live again afterwards;
 // the stopped session's map says why it shows an estimate.
 // Part 4 (cap=45): the guidance names the missing hemisphere in the sensor's terms; the history
-// row of the collecting session follows it; after a stop and a fit it speaks of the verdict.
+// row of the collecting session follows it; after a stop and a fit it speaks of the verdict, and
+// the live card shows the fit's numbers, not the last live fit's.
 // Part 8 (a bridge on a pty, frozen then killed): the guidance says the device is gone, asks to
 // replug it and asks for no pose.
 // Part 6 (--units mG): every unit the page shows is the daemon's, as /status names it.
@@ -36,15 +37,17 @@
 // prior remedy has its own advice; "sensor now" is current only while collecting; a verification
 // goes when the next session starts.
 // Part 11 (streams): a fifth page over the stream limit says too many pages are open, reads
-// /status meanwhile with its buttons usable, and goes live once a stream closes; behind a relay
-// that holds traffic the pill says "trying now" while an attempt hangs.
+// /status meanwhile with its buttons usable (a refused Stop shows beside the state it is about,
+// read at the error), and goes live once a stream closes; behind a relay that holds traffic the
+// pill says "trying now" while an attempt hangs.
 // Part 12 (auto-stop at 60 %): the card, the map, the guidance and the history show the session's
 // one coverage, the figure it stopped on, as /status does; then the result's; an estimate is said
 // to be one.
 // Part 13 (devicestate: bridges on ptys): a bridge sending heartbeats is said to have no sensor,
 // refused text lines are said with the daemon's reason, neither is to be replugged; a text device
 // is not asked GET /device; a Start refused for another client's session stays until the
-// operator acts; the self-test panel follows a bridge gone silent and another client's self-test.
+// operator acts; the self-test panel follows a bridge gone silent and another client's self-test,
+// between sessions and, running and then with its readings, during one.
 // Part 14 (station limits a good verdict fails): "ready to stop" waits for coverage_min; a fit
 // failing them names each failing check with its advice; Verify names the target field; a
 // refused Fit says what it asks.
@@ -956,6 +959,31 @@ async function partGuidance(context) {
             (verdict === 'good' || /Start a new session/i.test(guideFitted)) &&
             liveFitted.includes(`fitted: verdict ${verdict}`) && !/Fit to calibrate/.test(liveFitted),
         `guidance: after a fit the guide and the live panel speak of its verdict ("${guideFitted}"; "${liveFitted}")`);
+  // The card shows the fit's numbers, as the result and the coverage card do, not the last live
+  // fit's (a final fit counts its own inliers), and says whose they are.
+  const fittedResult = await apiJson(base, '/result');
+  const percentOf = (fraction) => (100 * fraction).toFixed(0);
+  const cardNow = () => page.evaluate(() => ({
+      state: document.getElementById('live-card').dataset.state, title: document.getElementById('live-title').textContent,
+      coverage: document.getElementById('live-coverage').textContent, card: document.getElementById('coverage-pct').textContent,
+      result: document.getElementById('result-coverage').textContent,
+      b: [0, 1, 2].map((i) => document.getElementById(`live-b-${i}`).textContent),
+      facts: document.getElementById('live-facts').textContent, checks: document.querySelectorAll('#live-checks tr').length,
+  }));
+  let card = await cardNow();
+  try {
+    await waitFor('the live card to show the fit', async () =>
+      (card = await cardNow()).coverage === percentOf(fittedResult.coverage.fraction), 5000);
+  } catch (_) {
+    // reported by the check below, with what the card shows
+  }
+  check(card.title === 'Fit of the stopped session' && card.coverage === percentOf(fittedResult.coverage.fraction) &&
+            card.card === `${card.coverage} %` && agrees(card.result, fittedResult.coverage.fraction) &&
+            card.b.every((shown, i) => agrees(shown.split('±')[0].trim(), fittedResult.calibration.b[i])) &&
+            card.facts.includes(`${fittedResult.samples.total} samples`) && card.checks === 0,
+        `guidance: after the fit the live card shows the fit's coverage ${card.coverage} % and b, as the coverage card ` +
+            `(${card.card}) and the result do ("${card.title}")`, `${JSON.stringify(card)}; result coverage ` +
+            `${fittedResult.coverage.fraction}`);
   await checkAxe(page, 'session stopped by the daemon, then fitted');
   check(problems.length === 0, 'guidance: no page errors or requests leaving the rig', problems.join('; '));
   await page.close();
@@ -1197,6 +1225,57 @@ async function partDeviceState(context) {
   await waitFor('the other client\'s self-test on the panel', async () => (await data(page, '#selftest-kept', 'pending')) === '1', 20000);
   check(/^A self-test is waiting for the next session on /.test(await text(page, '#selftest-kept')),
         `device state: a self-test run by another client shows on the panel ("${await text(page, '#selftest-kept')}")`);
+  // While a session collects, another client's self-test shows as it runs and then with its
+  // readings, as /status device.self_test reports it, before the session ends.
+  const collecting = await apiPost(rig.base, '/start', {}, { label: 'browser self-test elsewhere' });
+  await waitFor('collecting', async () => (await text(page, '#state')) === 'collecting');
+  // Once the session took the pending test, the page asks the bridge nothing more while it
+  // collects and no self-test is new (each GET /device is a command round trip).
+  await waitFor('the session to take the pending self-test', async () => (await data(page, '#selftest-kept', 'pending')) === '0', 20000);
+  let deviceAsks = 0;
+  const countAsks = (request) => {
+    if (new URL(request.url()).pathname === '/device') deviceAsks += 1;
+  };
+  page.on('request', countAsks);
+  const heardAt = Number(await data(page, 'body', 'statusCount'));
+  await waitFor('eight more statuses', async () => Number(await data(page, 'body', 'statusCount')) >= heardAt + 8);
+  page.off('request', countAsks);
+  check(deviceAsks === 0, `device state: while collecting with no new self-test the page asks GET /device ${deviceAsks} times`);
+  const during = await apiPost(rig.base, '/selftest', {}, undefined);
+  const readings = async () => page.evaluate(() => ['x', 'y', 'z'].map((axis) =>
+    [document.getElementById(`selftest-pos-${axis}`), document.getElementById(`selftest-neg-${axis}`)]
+        .map((td) => (td ? Number.parseInt(td.textContent, 10) : null))));
+  const want = ['x', 'y', 'z'].map((axis) => [during.positive_bias[axis], during.negative_bias[axis]]);
+  try {
+    await waitFor('the other client\'s self-test readings', async () =>
+      JSON.stringify(await readings()) === JSON.stringify(want) &&
+      (await text(page, '#selftest-limits')).includes(`kept with session ${collecting.id}`), 10000);
+  } catch (_) {
+    // reported by the check below
+  }
+  check(JSON.stringify(await readings()) === JSON.stringify(want) && during.session_id === collecting.id &&
+            await text(page, '#selftest-verdict') === (during.pass ? 'pass' : 'FAIL') &&
+            (await text(page, '#selftest-limits')).includes(`kept with session ${collecting.id}`) &&
+            (await text(page, '#state')) === 'collecting',
+        `device state: another client's self-test during a session shows its readings and verdict while it collects ` +
+            `("${await text(page, '#selftest-verdict')}", ${JSON.stringify(await readings())})`);
+  // One that waits for a frozen bridge (504 after 2 s) is said to be running meanwhile: every
+  // word of the verdict is recorded in the page as it changes.
+  await page.evaluate(() => {
+    const verdict = document.getElementById('selftest-verdict');
+    window.magcalVerdicts = [verdict.textContent];
+    new MutationObserver(() => window.magcalVerdicts.push(verdict.textContent))
+        .observe(verdict, { childList: true, characterData: true, subtree: true });
+  });
+  sim.kill('SIGSTOP');
+  const frozen = await fetch(`${rig.base}/selftest`, { method: 'POST' });
+  sim.kill('SIGCONT');
+  const verdicts = await page.evaluate(() => window.magcalVerdicts);
+  await waitFor('the verdict back', async () => (await text(page, '#selftest-verdict')) === (during.pass ? 'pass' : 'FAIL'), 10000);
+  check(frozen.status === 504 && verdicts.includes('running… (asked by another client)'),
+        `device state: another client's self-test is said to be running while it waits (${verdicts.join(' → ')}), ` +
+            'then the newest result again', `status ${frozen.status}`);
+  await apiPost(rig.base, '/stop', {}, {});
   check(problems.length === 0, 'device state, refused start and self-tests: no page errors', problems.join('; '));
   await page.close();
   await rig.stop();
@@ -1972,7 +2051,7 @@ async function partStreams(context) {
   check(refused.status === 503 && (await refused.json()).error.code === 'TOO_MANY_STREAMS',
         `streams: a fifth stream is refused (${refused.status}, Retry-After ${refused.headers.get('retry-after')})`);
   const page = await context.newPage();
-  const problems = watchPage(page, 'streams', true, '503');
+  const problems = watchPage(page, 'streams', true, '503|409');
   await page.goto(`${base}/`);
   await waitFor('the page over the limit', async () => (await data(page, 'body', 'connection')) === 'full', 15000);
   await waitFor('the status read instead', async () => (await text(page, '#state')) === 'idle', 10000);
@@ -1991,6 +2070,35 @@ async function partStreams(context) {
   await waitFor('Start from the page over the limit', async () => (await apiJson(base, '/status')).state !== 'idle', 10000);
   await waitFor('the page to show the session', async () => ['collecting', 'stopped'].includes(await text(page, '#state')), 10000);
   check(await page.locator('#error').isHidden(), `streams: Start works from the page over the limit (${await text(page, '#state')})`);
+  // Another client stops a session between two of the page's reads of /status, and the page's
+  // Stop is refused (409): beside the error the page shows the state the refusal is about, read
+  // at the error (no new stream attempt read it), and keeps the error through the next read.
+  await waitFor('the page\'s session to stop', async () => (await text(page, '#state')) === 'stopped', 15000);
+  let refusedStop = null;
+  for (let attempt = 0; attempt < 5 && !refusedStop; attempt++) {
+    await apiPost(base, '/start', {}, { label: 'browser streams, another client' });
+    await waitFor('the page to read the session', async () => (await text(page, '#state')) === 'collecting', 10000);
+    await apiPost(base, '/stop', {}, {});
+    const reads = Number(await data(page, 'body', 'streamAttempts'));
+    if ((await text(page, '#state')) !== 'collecting') continue;  // the page read /status meanwhile
+    await page.locator('#stop').evaluate((button) => {
+      button.disabled = false;
+      button.click();
+    });
+    const seen = await waitFor('the refused Stop', () => page.evaluate(() => {
+      const error = document.getElementById('error');
+      return error.hidden ? null : { error: error.textContent, state: document.getElementById('state').textContent,
+                                     reads: Number(document.body.dataset.streamAttempts) };
+    }), 5000, 20);
+    if (seen.reads !== reads) continue;  // a read of /status came before the error
+    refusedStop = seen;
+  }
+  check(refusedStop && /^stop: NOT_COLLECTING: /.test(refusedStop.error) && refusedStop.state === 'stopped',
+        `streams: a refused Stop is shown beside the state it is about, read at once ("${refusedStop && refusedStop.error}" ` +
+            `beside "${refusedStop && refusedStop.state}")`, JSON.stringify(refusedStop));
+  await waitFor('the next read of /status', async () => Number(await data(page, 'body', 'streamAttempts')) > refusedStop.reads, 10000);
+  check(!(await page.locator('#error').isHidden()) && await text(page, '#state') === 'stopped',
+        'streams: the refusal stays through the next read of /status, the state unchanged');
   streams.pop().abort();
   await waitFor('the page to go live', async () => (await data(page, 'body', 'connection')) === 'live', 15000);
   check(await page.locator('#conn-banner').isHidden() && await text(page, '#stream') === 'live',
