@@ -108,7 +108,7 @@ std::string default_limits_failed_text() {
          default_verification_limits_text() +
          ", fractions of the target field): the calibration is another unit's, or this unit's "
          "hard or soft iron changed since; check --calibration, or calibrate again from a full "
-         "rotation (--accept sets other limits)";
+         "rotation (--accept residual_rms_max=... or radius_std_max=... overrides a default)";
 }
 
 }  // namespace magcal::programs

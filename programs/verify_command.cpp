@@ -3,7 +3,8 @@
 // --daemon, magcald does it (POST /verify) on a session it holds: magcal runs magcal-client for
 // that (verify_daemon_command.cpp).
 // Exit status: 0 verified (with --accept: passed), 1 the samples cannot verify anything,
-// 2 a usage or input error, 3 fails --accept, 4 the calibrated field is not the calibration's.
+// 2 a usage or input error, 3 fails --accept, 4 the calibrated field is not the calibration's
+// or a default limit fails.
 #include <algorithm>
 #include <cstdio>
 #include <cstring>
@@ -35,16 +36,18 @@ constexpr const char* kVerifyAboutStart =
     "Applies the calibration of RESULT.json (a `magcal fit` or magcald result) unchanged to the\n"
     "samples in FILE (a second rotation of the same unit) and prints the verification JSON:\n"
     "the sphere of the calibrated samples, their residuals against the target field and their\n"
-    "coverage, judged by --accept's limits or, without it, by the default limits\n";
+    "coverage, judged by the default limits\n";
 
 constexpr const char* kVerifyAboutRest =
     " (HIGH_RESIDUAL's poor level, a fraction of the\n"
     "target field: the calibrated samples' RMS distance from the calibration's own sphere, so a\n"
     "small turn verifies too, and their spread about their fitted sphere; a calibration of\n"
-    "another unit, or from before this unit's iron changed, fails them); \"acceptance\" names\n"
-    "the checks. Exit status: 0 verified (with --accept: passed),\n"
+    "another unit, or from before this unit's iron changed, fails them) and --accept's limits\n"
+    "over them: a limit --accept gives overrides its default, the other default stays (so\n"
+    "coverage_min alone still checks the residuals); \"acceptance\" names the checks, a\n"
+    "default's marked \"default\": true. Exit status: 0 verified (with --accept: passed),\n"
     "1 the samples cannot verify anything (the refusal JSON is printed), 2 a usage or input\n"
-    "error, 3 fails --accept, 4 fails the default limits, or the calibrated samples' sphere or\n"
+    "error, 3 fails --accept, 4 fails a default limit, or the calibrated samples' sphere or\n"
     "their mean radius is more than 2 times off the calibration's target field\n"
     "(\"field_mismatch\": samples of unknown unit most likely in another unit than the\n"
     "calibration; converted ones another unit's, or a wrong calibration). With --units,\n"
@@ -55,10 +58,10 @@ constexpr const char* kVerifyAboutRest =
     "the chip's overflow marker left out, counted in samples.overflow, by its rule (--chip as\n"
     "there).\n"
     "With --daemon, magcald applies the calibration of session ID (or its newest fit) to the\n"
-    "samples of --session ID (default: its current session) and judges them by its configured\n"
-    "limits, overridden by --accept, or with neither by the same default limits; the same exit\n"
+    "samples of --session ID (default: its current session) and judges them by the same\n"
+    "default limits with its configured limits over them, --accept's over those; the same exit\n"
     "statuses (3 also for its own limits), 4 when its reply has \"field_mismatch\" (the same\n"
-    "check, on the session's samples) or fails the default limits.\n";
+    "check, on the session's samples) or fails a default limit.\n";
 
 // The default limits between the two are named from their one definition (report/).
 std::string verify_about() {
@@ -144,7 +147,7 @@ int run(int argc, char** argv) {
                                "the calibration's unit");
     return 4;
   }
-  if (!passed && result["acceptance"].value("default_limits", false)) {
+  if (!passed && report::fails_default_limit(result["acceptance"])) {
     std::fprintf(stderr, "magcal verify: %s: not verified: %s\n", name.c_str(),
                  default_limits_failed_text().c_str());
     return 4;

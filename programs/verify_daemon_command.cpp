@@ -1,11 +1,11 @@
 // `magcal verify --daemon URL --calibration ID|latest [--session ID] [--token-file F]
 // [--accept FILE|k=v,...]`, in magcal-client: magcald applies a stored calibration to a session
-// it holds (POST /verify) and judges it by its limits, overridden by --accept's, or with neither
-// by `magcal verify`'s default limits.
+// it holds (POST /verify) and judges it by `magcal verify`'s default limits with its own limits
+// over them, --accept's over those.
 // Exit status as `magcal verify`: 0 verified (passed), 1 cannot verify, 2 usage or a request
 // refused, 3 fails its limits, 4 the reply has "field_mismatch" (the calibrated field is not the
-// calibration's: the session's samples are most likely in another unit than it) or fails the
-// default limits.
+// calibration's: the session's samples are most likely in another unit than it) or fails a
+// default limit.
 #include <algorithm>
 #include <cstdio>
 #include <optional>
@@ -121,12 +121,12 @@ int run(int argc, char** argv) {
         std::string(kUsageLine) +
         "\n\n"
         "magcald applies the fit of session ID (or its newest) to the samples of --session\n"
-        "and judges them by its limits, overridden by --accept's, or with neither by the default\n"
-        "limits " +
+        "and judges them by the default limits " +
         default_verification_limits_text() +
-        ".\n"
+        "\nwith its limits over them, --accept's over those (a limit given overrides its\n"
+        "default; the other default stays).\n"
         "Exit status as `magcal verify`, 4 included: the reply has \"field_mismatch\"\n"
-        "(the samples most likely in another unit) or fails the default limits.\n\n"
+        "(the samples most likely in another unit) or fails a default limit.\n\n"
         "options:\n" +
         cli::options_help(option_rows());
     std::fputs(text.c_str(), stdout);
@@ -159,7 +159,7 @@ int run(int argc, char** argv) {
       std::fprintf(stderr, "magcal verify: acceptance failed: %s (value %s, limit %s)\n",
                    check.value("name", "?").c_str(), check["value"].dump().c_str(),
                    check["limit"].dump().c_str());
-  if (reply["acceptance"].value("default_limits", false)) {
+  if (report::fails_default_limit(reply["acceptance"])) {
     std::fprintf(stderr, "magcal verify: session %s: not verified: %s\n",
                  reply.value("session_id", "?").c_str(), default_limits_failed_text().c_str());
     return 4;

@@ -39,8 +39,9 @@ const std::vector<VerifyOption>& verify_options() {
             o.calibration = v;
           }}},
         {{{"accept", "FILE|k=v,...", "",
-           "acceptance limits, as `magcal fit --accept`; verdicts is for fits only (an error in a "
-           "list, left out of a file)"},
+           "acceptance limits, as `magcal fit --accept`, over the default limits (each one given "
+           "overrides its default); verdicts is for fits only (an error in a list, left out of a "
+           "file)"},
           [](O& o, V v) { o.accept = verification_accept_argument(v); }}},
         {{{"columns", "a,b,c", "", "the three columns holding x,y,z (as `magcal fit`)"},
           [](O& o, V v) {

@@ -326,8 +326,9 @@ Reply DaemonService::verify(const json& body) {
   verification["session_id"] = snapshot->session_id;
   verification["calibration_source"] = {{"session_id", source_session}};
   add_session_identity(verification, snapshot->session_id);
-  // Always judged, by magcal verify's default limits when none are configured or asked: a hook
-  // reading .acceptance.pass must not miss another unit's calibration or a unit mix-up.
+  // Always judged, by magcal verify's default limits with these over them: a hook reading
+  // .acceptance.pass must not miss another unit's calibration or a unit mix-up, whatever limits
+  // a station sets.
   verification["acceptance"] = report::evaluate_verification_acceptance(verification, limits);
   ++(verification["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
   const std::uint64_t seq = store_.store_verification(snapshot->session_id, verification);

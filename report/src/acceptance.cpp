@@ -503,12 +503,33 @@ json evaluate_acceptance(const json& result, const AcceptanceLimits& limits) {
   return {{"pass", all_pass}, {"checks", std::move(checks)}};
 }
 
-json evaluate_verification_acceptance(const json& verification, const AcceptanceLimits& limits) {
-  if (!limits.empty() || verification.contains("field_mismatch"))
-    return evaluate_acceptance(verification, limits);
-  json acceptance = evaluate_acceptance(verification, default_verification_limits());
-  acceptance["default_limits"] = true;
+AcceptanceLimits verification_limits(const AcceptanceLimits& given) {
+  AcceptanceLimits limits = default_verification_limits();
+  for (const NumericCheck& check : kAcceptanceChecks)
+    if (const auto& limit = given.*check.limit) limits.*check.limit = *limit;
+  limits.verdicts = given.verdicts;
+  return limits;
+}
+
+json evaluate_verification_acceptance(const json& verification, const AcceptanceLimits& given) {
+  // With a field mismatch the residuals measure the unit mix-up, which its own check names.
+  if (verification.contains("field_mismatch")) return evaluate_acceptance(verification, given);
+  json acceptance = evaluate_acceptance(verification, verification_limits(given));
+  // The rows a station did not set, so a client can tell its own limits from these.
+  for (json& row : acceptance["checks"]) {
+    const NumericCheck* check = find_check(row["name"].get<std::string>());
+    if (check != nullptr && !(given.*check->limit).has_value()) row["default"] = true;
+  }
+  if (given.empty()) acceptance["default_limits"] = true;
   return acceptance;
+}
+
+bool fails_default_limit(const json& acceptance) {
+  const json* checks = find(acceptance, {"checks"});
+  if (checks == nullptr || !checks->is_array()) return false;
+  return std::any_of(checks->begin(), checks->end(), [](const json& row) {
+    return row.value("default", false) && !row.value("pass", true);
+  });
 }
 
 }  // namespace magcal::report

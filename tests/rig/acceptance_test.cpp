@@ -330,7 +330,7 @@ TEST(Acceptance, AFieldMismatchFailsEveryVerificationAndNamesTheReason) {
 }
 
 // A verification is judged by the default limits when given none, and says so; limits given
-// judge it alone; a field mismatch without limits by its own check alone, as it says why.
+// are merged over them; a field mismatch without limits by its own check alone, as it says why.
 TEST(Acceptance, AVerificationWithoutLimitsIsJudgedByTheDefaultLimits) {
   using magcal::report::evaluate_verification_acceptance;
   json verification = result(0.03, 0.9);
@@ -346,13 +346,8 @@ TEST(Acceptance, AVerificationWithoutLimitsIsJudgedByTheDefaultLimits) {
   verification["residuals"]["rms"] = 0.02;
   EXPECT_TRUE(evaluate_verification_acceptance(verification, {})["pass"]);
 
-  AcceptanceLimits coverage;
-  coverage.coverage_min = 0.5;
-  verification["residuals"]["rms"] = 0.25;
-  const json given = evaluate_verification_acceptance(verification, coverage);
-  EXPECT_TRUE(given["pass"]) << given.dump(2);
-  EXPECT_FALSE(given.contains("default_limits"));
-  EXPECT_EQ(given["checks"].size(), 1u);
+  EXPECT_EQ((*check(by_default, "residual_rms_max"))["default"], true);
+  EXPECT_TRUE(magcal::report::fails_default_limit(by_default));
 
   verification["field_mismatch"] = {
       {"ratio", 0.9}, {"radius_ratio", 0.004}, {"limit", 2.0}, {"message", "another unit"}};
@@ -361,6 +356,45 @@ TEST(Acceptance, AVerificationWithoutLimitsIsJudgedByTheDefaultLimits) {
   EXPECT_FALSE(mismatched.contains("default_limits"));
   ASSERT_EQ(mismatched["checks"].size(), 1u) << mismatched.dump(2);
   EXPECT_EQ(mismatched["checks"][0]["name"], "field_mismatch");
+}
+
+// A limit given overrides its default and leaves the other defaults in place: a station's
+// coverage_min alone does not pass another unit's calibration.
+TEST(Acceptance, AVerificationsGivenLimitsAreMergedOverTheDefaults) {
+  using magcal::report::evaluate_verification_acceptance;
+  using magcal::report::fails_default_limit;
+  json verification = result(0.03, 0.9);
+  verification["residuals"] = {{"rms", 0.25}};  // another unit's calibration: 0.25 of the field
+
+  AcceptanceLimits coverage;
+  coverage.coverage_min = 0.5;
+  EXPECT_EQ(magcal::report::acceptance_limits_json(magcal::report::verification_limits(coverage)),
+            (json{{"coverage_min", 0.5}, {"radius_std_max", 0.1}, {"residual_rms_max", 0.1}}));
+  const json given = evaluate_verification_acceptance(verification, coverage);
+  EXPECT_FALSE(given["pass"]) << given.dump(2);
+  EXPECT_FALSE(given.contains("default_limits"));
+  ASSERT_EQ(given["checks"].size(), 3u) << given.dump(2);
+  EXPECT_EQ((*check(given, "coverage_min"))["pass"], true);
+  EXPECT_FALSE(check(given, "coverage_min")->contains("default"));
+  EXPECT_EQ((*check(given, "residual_rms_max"))["pass"], false);
+  EXPECT_EQ((*check(given, "residual_rms_max"))["default"], true);
+  EXPECT_TRUE(fails_default_limit(given));
+
+  // An explicit residual limit replaces that default only: 0.3 passes, the spread default stays.
+  AcceptanceLimits loose = coverage;
+  loose.residual_rms_max = 0.3;
+  const json overridden = evaluate_verification_acceptance(verification, loose);
+  EXPECT_TRUE(overridden["pass"]) << overridden.dump(2);
+  ASSERT_EQ(overridden["checks"].size(), 3u) << overridden.dump(2);
+  EXPECT_EQ((*check(overridden, "residual_rms_max"))["limit"], 0.3);
+  EXPECT_FALSE(check(overridden, "residual_rms_max")->contains("default"));
+  EXPECT_EQ((*check(overridden, "radius_std_max"))["default"], true);
+  EXPECT_FALSE(fails_default_limit(overridden));
+  // A strict given limit failed is the station's failure, not a default's.
+  loose.residual_rms_max = 0.2;
+  const json strict = evaluate_verification_acceptance(verification, loose);
+  EXPECT_FALSE(strict["pass"]);
+  EXPECT_FALSE(fails_default_limit(strict));
 }
 
 // A calibration without target_field (a hand-made one, another tool's) is the unit sphere's, as

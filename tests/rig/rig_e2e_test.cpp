@@ -179,7 +179,7 @@ std::vector<std::string> check_names(const json& acceptance) {
 
 // With no limits configured or asked, magcald judges a verification by `magcal verify`'s default
 // limits, so another unit's calibration fails through the daemon as its files fail offline;
-// limits a request names judge it alone.
+// limits a request names are merged over them, each overriding its default.
 TEST_F(Rig, WithoutLimitsTheDaemonJudgesAVerificationByTheDefaultLimitsAsMagcalVerifyDoes) {
   write_text(config(), "");  // no [acceptance]
   const fs::path state = dir_.path() / "state";
@@ -236,20 +236,37 @@ TEST_F(Rig, WithoutLimitsTheDaemonJudgesAVerificationByTheDefaultLimitsAsMagcalV
   EXPECT_NE(offline.err.find(advice), std::string::npos) << offline.err;
   EXPECT_NE(remote.err.find(advice), std::string::npos) << remote.err;
 
-  // A request's limits judge it, those only: a residual limit it passes, a coverage limit.
+  // A request's residual limit overrides that default, which it then passes; the spread's
+  // default stays.
   const auto loose = daemon->post(
       "/verify",
       json{{"calibration", calibrated}, {"acceptance", {{"residual_rms_max", 0.5}}}}.dump());
   ASSERT_EQ(loose.status, 200) << loose.body;
-  EXPECT_TRUE(loose.json()["acceptance"]["pass"]) << loose.body;
-  EXPECT_FALSE(loose.json()["acceptance"].contains("default_limits")) << loose.body;
-  EXPECT_EQ(check_names(loose.json()["acceptance"]), std::vector<std::string>{"residual_rms_max"});
+  const json loose_acceptance = loose.json()["acceptance"];
+  EXPECT_TRUE(loose_acceptance["pass"]) << loose.body;
+  EXPECT_FALSE(loose_acceptance.contains("default_limits")) << loose.body;
+  EXPECT_EQ(check_names(loose_acceptance),
+            (std::vector<std::string>{"radius_std_max", "residual_rms_max"}));
+  EXPECT_EQ(loose_acceptance["checks"][1]["limit"], 0.5) << loose.body;
+  EXPECT_FALSE(loose_acceptance["checks"][1].contains("default")) << loose.body;
+  EXPECT_TRUE(loose_acceptance["checks"][0]["default"]) << loose.body;
+  // A coverage limit alone leaves the residual default in place: another unit still fails.
   const auto coverage = daemon->post(
       "/verify", json{{"calibration", calibrated}, {"acceptance", {{"coverage_min", 0.5}}}}.dump());
   ASSERT_EQ(coverage.status, 200) << coverage.body;
-  EXPECT_TRUE(coverage.json()["acceptance"]["pass"]) << coverage.body;
-  EXPECT_EQ(check_names(coverage.json()["acceptance"]), std::vector<std::string>{"coverage_min"});
-  // And through magcal verify --daemon: 0 for limits passed, 3 for limits of its own failed.
+  EXPECT_FALSE(coverage.json()["acceptance"]["pass"]) << coverage.body;
+  EXPECT_EQ(check_names(coverage.json()["acceptance"]),
+            (std::vector<std::string>{"radius_std_max", "residual_rms_max", "coverage_min"}));
+  EXPECT_EQ(failing_checks(coverage.json()["acceptance"]),
+            std::vector<std::string>{"residual_rms_max"});
+  // And through magcal verify --daemon: 0 for limits passed, 3 for limits of its own failed,
+  // 4 for a default failed beside a limit of its own.
+  const auto covered = run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated,
+                            "--accept", "coverage_min=0.5"},
+                           dir_.path());
+  EXPECT_EQ(covered.exit_code, 4) << covered.err;
+  EXPECT_NE(covered.err.find("acceptance failed: residual_rms_max"), std::string::npos)
+      << covered.err;
   const auto passed = run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated,
                            "--accept", "residual_rms_max=0.5"},
                           dir_.path());
@@ -260,6 +277,21 @@ TEST_F(Rig, WithoutLimitsTheDaemonJudgesAVerificationByTheDefaultLimitsAsMagcalV
   EXPECT_EQ(failed.exit_code, 3) << failed.err;
   EXPECT_EQ(failed.err.find("not verified"), std::string::npos) << failed.err;
 
+  // magcal verify of the files alike: coverage_min alone fails on the residual default (4), an
+  // explicit residual limit overrides it (0).
+  const auto offline_coverage = run({MAGCAL_PATH, "verify", "--calibration", result.string(),
+                                     "--accept", "coverage_min=0.5", samples.string()},
+                                    dir_.path());
+  EXPECT_EQ(offline_coverage.exit_code, 4) << offline_coverage.err;
+  EXPECT_EQ(failing_checks(json::parse(offline_coverage.out)["acceptance"]),
+            std::vector<std::string>{"residual_rms_max"});
+  EXPECT_NE(offline_coverage.err.find(advice), std::string::npos) << offline_coverage.err;
+  const auto offline_loose =
+      run({MAGCAL_PATH, "verify", "--calibration", result.string(), "--accept",
+           "coverage_min=0.5,residual_rms_max=0.5", samples.string()},
+          dir_.path());
+  EXPECT_EQ(offline_loose.exit_code, 0) << offline_loose.err;
+
   // This unit's own calibration passes the default limits.
   ASSERT_EQ(daemon->post("/fit").status, 200);
   const auto own = daemon->post("/verify", R"({"calibration": "latest"})");
@@ -269,6 +301,55 @@ TEST_F(Rig, WithoutLimitsTheDaemonJudgesAVerificationByTheDefaultLimitsAsMagcalV
   EXPECT_EQ(run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", "latest"}, dir_.path())
                 .exit_code,
             0);
+}
+
+// A station's [acceptance] naming only coverage_min is merged over the default limits as a
+// request's is: another unit's calibration fails on the residual default, through the daemon
+// and through the same section given to magcal verify --accept.
+TEST_F(Rig, AConfiguredCoverageMinAloneLeavesTheDefaultResidualCheckOfAVerification) {
+  write_text(config(), "[acceptance]\ncoverage_min = 0.5\n");
+  const fs::path state = dir_.path() / "state";
+  fs::create_directories(state);
+  std::string calibrated;
+  {
+    auto daemon = rig_daemon("sim:rate=500,seed=8", config(), state);
+    calibrated = collect(*daemon, 2000);
+    const auto fitted = daemon->post("/fit");
+    ASSERT_EQ(fitted.status, 200) << fitted.body;
+    // A fit has no default limits: the configured one is its only check.
+    EXPECT_EQ(check_names(fitted.json()["acceptance"]), std::vector<std::string>{"coverage_min"});
+  }
+  // Another unit: hard iron 12.3 uT (a quarter of the field) off on x.
+  const fs::path truth = dir_.path() / "other-unit.json";
+  write_text(truth, R"({"hard_iron_ut": [-0.7, -43.1, -7.9]})");
+  auto daemon = rig_daemon("sim:rate=500,seed=9,truth=" + truth.string(), config(), state);
+  const std::string other = collect(*daemon, 2000);
+
+  const auto wrong = daemon->post("/verify", json{{"calibration", calibrated}}.dump());
+  ASSERT_EQ(wrong.status, 200) << wrong.body;
+  const json judged = wrong.json()["acceptance"];
+  EXPECT_FALSE(judged["pass"]) << judged.dump(2);
+  EXPECT_FALSE(judged.contains("default_limits")) << judged.dump(2);
+  EXPECT_EQ(check_names(judged),
+            (std::vector<std::string>{"radius_std_max", "residual_rms_max", "coverage_min"}));
+  EXPECT_EQ(failing_checks(judged), std::vector<std::string>{"residual_rms_max"});
+  EXPECT_TRUE(judged["checks"][1]["default"]) << judged.dump(2);
+  // A request's explicit residual limit overrides the default over the config's coverage_min.
+  const auto loose = daemon->post(
+      "/verify",
+      json{{"calibration", calibrated}, {"acceptance", {{"residual_rms_max", 0.5}}}}.dump());
+  ASSERT_EQ(loose.status, 200) << loose.body;
+  EXPECT_TRUE(loose.json()["acceptance"]["pass"]) << loose.body;
+  EXPECT_EQ(check_names(loose.json()["acceptance"]), check_names(judged));
+
+  const fs::path result = dir_.path() / "result.json", samples = dir_.path() / "samples.csv";
+  write_text(result, daemon->get("/sessions/" + calibrated + "/result").body);
+  write_text(samples, daemon->get("/sessions/" + other + "/samples").body);
+  const auto offline = run({MAGCAL_PATH, "verify", "--calibration", result.string(), "--accept",
+                            config().string(), samples.string()},
+                           dir_.path());
+  EXPECT_EQ(offline.exit_code, 4) << offline.err;
+  EXPECT_EQ(failing_checks(json::parse(offline.out)["acceptance"]), failing_checks(judged));
 }
 
 TEST_F(Rig, MagcalFitAcceptExitsZeroOnPassThreeOnFailTwoOnABadLimit) {

@@ -83,12 +83,17 @@ void check_limits_apply(const AcceptanceLimits& limits, AcceptanceDocument docum
 // for a verification.
 AcceptanceLimits limits_for(AcceptanceLimits limits, AcceptanceDocument document);
 
-// The limits a verification is judged by when given none (`magcal verify` without --accept,
-// POST /verify with none configured or asked): the calibrated samples' RMS distance from the
-// calibration's own sphere, and their spread about their fitted sphere, at most
-// HIGH_RESIDUAL's poor level (fit::kResidualPoor, a fraction of the target field). A
+// The limits a verification is judged by beside those given: the calibrated samples' RMS
+// distance from the calibration's own sphere, and their spread about their fitted sphere, at
+// most HIGH_RESIDUAL's poor level (fit::kResidualPoor, a fraction of the target field). A
 // calibration of another unit, or of this one before its hard or soft iron changed, fails them.
 AcceptanceLimits default_verification_limits();
+
+// The limits a verification is judged by: default_verification_limits(), each overridden by the
+// one `given` sets (magcald's [acceptance] and the request's, or --accept), and every other
+// limit given. A station's coverage_min alone leaves the residual checks in place; a default is
+// loosened by giving it, never dropped (there is no "unset" spelling in a config or --accept).
+AcceptanceLimits verification_limits(const AcceptanceLimits& given);
 
 // The limits as JSON, with the same names (for logs and the docs' example).
 nlohmann::json acceptance_limits_json(const AcceptanceLimits& limits);
@@ -101,12 +106,17 @@ nlohmann::json acceptance_limits_json(const AcceptanceLimits& limits);
 // "field_mismatch" with the ratio furthest from 1, the limit and the message as its reason.
 nlohmann::json evaluate_acceptance(const nlohmann::json& result, const AcceptanceLimits& limits);
 
-// A verification's acceptance: evaluate_acceptance by `limits`, or, when they set none, by
-// default_verification_limits(), marked "default_limits": true so a client can tell a station's
-// limits from these. A field mismatch with no limits is judged by its own check alone: it says
-// why already, and the residuals then measure the unit mix-up.
+// A verification's acceptance: evaluate_acceptance by verification_limits(given), each check
+// whose limit is a default marked "default": true, and the whole marked "default_limits": true
+// when `given` sets none, so a client can tell a station's limits from these. A field mismatch
+// is judged by `given` and its own check alone: it says why already, and the residuals then
+// measure the unit mix-up.
 nlohmann::json evaluate_verification_acceptance(const nlohmann::json& verification,
-                                                const AcceptanceLimits& limits);
+                                                const AcceptanceLimits& given);
+
+// Whether a verification's acceptance fails a check of the default limits ("default": true):
+// the calibration is most likely another unit's (magcal verify's exit 4, with --daemon too).
+bool fails_default_limit(const nlohmann::json& acceptance);
 
 // The names of the checks, in table order (docs and usage texts list them from here).
 std::vector<std::string> acceptance_check_names();
