@@ -454,8 +454,11 @@ TEST_F(Rig, MagcalVerifyAppliesAStoredCalibrationToASecondRotation) {
   const auto wrong = run({MAGCAL_PATH, "verify", "--calibration", result.string(), "--accept",
                           config().string(), other.string()},
                          dir_.path());
-  EXPECT_EQ(wrong.exit_code, 3) << wrong.err;
+  // The station's center_max fails, and so does the residual default beside its limits: 4, the
+  // calibration being another unit's.
+  EXPECT_EQ(wrong.exit_code, 4) << wrong.err;
   EXPECT_NE(wrong.err.find("center_max"), std::string::npos) << wrong.err;
+  EXPECT_NE(wrong.err.find("residual_rms_max"), std::string::npos) << wrong.err;
   // Without limits the default ones judge (residual_rms_max 0.1 of the field: the other unit's
   // hard iron is 0.26 of it off), exit 4; a result without a calibration is an input error.
   const auto unlimited =

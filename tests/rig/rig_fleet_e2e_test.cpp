@@ -290,8 +290,9 @@ TEST_F(Fleet, VerifyANamedSessionAppliesTheCalibrationToThatSessionsSamples) {
   EXPECT_NE(std::find(failing.begin(), failing.end(), "center_max"), failing.end())
       << wrong.json()["acceptance"].dump(2);
 
-  // The same through `magcal verify --daemon`: exit 0 pass, 3 fail naming the check, 2 for an
-  // unknown session or a FILE given as well.
+  // The same through `magcal verify --daemon`: exit 0 pass, 4 fail naming the checks (the
+  // residual default fails beside the configured center_max), 2 for an unknown session or a
+  // FILE given as well.
   const std::string url = "http://127.0.0.1:" + std::to_string(d->port());
   const auto pass = run(
       {MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated, "--session", rotation},
@@ -301,13 +302,21 @@ TEST_F(Fleet, VerifyANamedSessionAppliesTheCalibrationToThatSessionsSamples) {
   const auto fail =
       run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated, "--session", other},
           dir_.path());
-  EXPECT_EQ(fail.exit_code, 3) << fail.err;
+  EXPECT_EQ(fail.exit_code, 4) << fail.err;
   EXPECT_NE(fail.err.find("center_max"), std::string::npos) << fail.err;
-  // --accept overrides the daemon's limits: a wide centre limit lets the other unit pass.
-  const auto lenient =
-      run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated, "--session", other,
-           "--accept", "center_max=10,radius_std_max=10,radius_min=0,radius_max=10"},
-          dir_.path());
+  EXPECT_NE(fail.err.find("residual_rms_max"), std::string::npos) << fail.err;
+  // --accept overrides the daemon's limits, and the defaults only by naming them: wide sphere
+  // limits leave the residual default failing; a wide residual limit too lets the unit pass.
+  const std::string wide = "center_max=10,radius_std_max=10,radius_min=0,radius_max=10";
+  const auto sphere_only = run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated,
+                                "--session", other, "--accept", wide},
+                               dir_.path());
+  EXPECT_EQ(sphere_only.exit_code, 4) << sphere_only.err;
+  EXPECT_EQ(failing_checks(json::parse(sphere_only.out)["acceptance"]),
+            std::vector<std::string>{"residual_rms_max"});
+  const auto lenient = run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated,
+                            "--session", other, "--accept", wide + ",residual_rms_max=10"},
+                           dir_.path());
   EXPECT_EQ(lenient.exit_code, 0) << lenient.err;
   const auto unknown = run(
       {MAGCAL_PATH, "verify", "--daemon", url, "--calibration", calibrated, "--session", "nope"},
