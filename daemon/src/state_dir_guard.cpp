@@ -1,6 +1,7 @@
 #include "state_dir_guard.hpp"
 
 #include <fcntl.h>
+#include <pwd.h>
 #include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -8,6 +9,7 @@
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
+#include <optional>
 
 #include "storage.hpp"
 
@@ -40,6 +42,99 @@ std::string ownership_fix(const struct stat& info, const std::filesystem::path& 
     return "give it to this user: chown -R " + std::to_string(self) + ":" +
            std::to_string(::getegid()) + " " + state_dir.string();
   return "take the other users' write access away: chmod o-w " + state_dir.string();
+}
+
+// "uid 65534 (nobody)": the user as a person running magcald knows it.
+std::string this_user() {
+  const uid_t self = ::geteuid();
+  std::string text = "uid " + std::to_string(self);
+  struct passwd entry {};
+  struct passwd* found = nullptr;
+  char buffer[1024];
+  if (::getpwuid_r(self, &entry, buffer, sizeof buffer, &found) == 0 && found != nullptr)
+    text += std::string(" (") + found->pw_name + ")";
+  return text;
+}
+
+// What denies a write for good, not for a while as a full disk does (storage goes on in memory
+// through that and writes once the disk takes it again).
+bool write_denied(int error) {
+  return error == EACCES || error == EPERM || error == EROFS;
+}
+
+// The errno that keeps this user from writing the directory `dir_fd`, or nullopt when it can:
+// a file created and removed, since the mode bits do not say (root, ACLs, a read-only mount).
+// Called with the lock held, so no other magcald probes the same name meanwhile; one left by a
+// magcald killed between the two calls is removed first.
+std::optional<int> write_probe_error(int dir_fd) {
+  constexpr const char* kProbeName = "magcald.probe";
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    const int fd =
+        ::openat(dir_fd, kProbeName,
+                 O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_NONBLOCK | O_CLOEXEC, 0600);
+    if (fd >= 0) {
+      ::close(fd);
+      if (::unlinkat(dir_fd, kProbeName, 0) == 0) return std::nullopt;
+      const int error = errno;
+      return write_denied(error) ? std::optional<int>(error) : std::nullopt;
+    }
+    const int error = errno;
+    if (error != EEXIST || ::unlinkat(dir_fd, kProbeName, 0) != 0)
+      return write_denied(error) ? std::optional<int>(error) : std::nullopt;
+  }
+  return std::nullopt;
+}
+
+// The refusal of a state dir this user cannot write: `dir` (the state dir or its sessions/, as
+// `info` found it) refused `what` with `error`. Run anyway, its sessions would live in memory
+// only and be lost at the next restart.
+std::string not_writable(const std::filesystem::path& state_dir, const std::filesystem::path& dir,
+                         const struct stat& info, const std::string& what, int error) {
+  const std::string head = "refusing state dir " + state_dir.string() + ": ";
+  const std::string cause = what + ": " + std::strerror(error);
+  const std::string tail = "; sessions would be kept in memory only and lost at the next restart";
+  if (error == EROFS)
+    return head + dir.string() + " is on a read-only file system (" + cause + ")" + tail +
+           ". Remount it read-write, or name another with --state-dir";
+  const uid_t self = ::geteuid();
+  const std::string fix =
+      info.st_uid == self
+          ? "chmod u+rwx " + dir.string()
+          : "chown -R " + std::to_string(self) + ":" + std::to_string(::getegid()) + " " +
+                state_dir.string() +
+                " (the packaged unit's StateDirectory= does this itself at each start)";
+  return head + dir.string() + " is not writable by " + this_user() + " (" + cause + ")" + tail +
+         ". Make " + state_dir.string() + " a directory this user (uid " + std::to_string(self) +
+         ") can open and write: " + fix + ", or name another with --state-dir";
+}
+
+// Why this user cannot use the state dir (`dir_fd`, as `info` found it) and its sessions/ for
+// writing, or nullopt. sessions/ is checked too: one left by another user (root) would hide
+// the sessions in it (not loaded, their ids given again) and take no new one.
+std::optional<std::string> writability_problem(const std::filesystem::path& state_dir, int dir_fd,
+                                               const struct stat& info) {
+  if (const auto error = write_probe_error(dir_fd))
+    return not_writable(state_dir, state_dir, info, "cannot create a file in it", *error);
+  const std::filesystem::path sessions = state_dir / "sessions";
+  const int sessions_fd =
+      ::openat(dir_fd, "sessions", O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
+  if (sessions_fd < 0) {
+    const int error = errno;
+    struct stat entry {};
+    // Missing: load() makes it. Anything else but a refusal (a symlink, a file) is load()'s to
+    // report, as before.
+    if (!write_denied(error) || ::fstatat(dir_fd, "sessions", &entry, AT_SYMLINK_NOFOLLOW) != 0)
+      return std::nullopt;
+    return not_writable(state_dir, sessions, entry, "cannot open it", error);
+  }
+  std::optional<std::string> problem;
+  struct stat entry {};
+  if (::fstat(sessions_fd, &entry) == 0) {
+    if (const auto error = write_probe_error(sessions_fd))
+      problem = not_writable(state_dir, sessions, entry, "cannot create a file in it", *error);
+  }
+  ::close(sessions_fd);
+  return problem;
 }
 
 }  // namespace
@@ -85,8 +180,15 @@ StateDirGuard::StateDirGuard(const std::filesystem::path& state_dir) {
   const std::string not_regular =
       "refusing state dir " + state_dir.string() + ": " + lock_path +
       " is not a regular file, so it cannot lock the dir against a second magcald; remove it";
+  // No lock there (or none this user can see): the dir refused the new file, so there is no
+  // lock to remove or make readable.
+  struct stat lock_entry {};
+  const bool lock_unseen =
+      fd_ < 0 && ::fstatat(dir_fd, kLockName, &lock_entry, AT_SYMLINK_NOFOLLOW) != 0;
   if (fd_ < 0) {
-    if (open_error == EISDIR || open_error == ELOOP) {
+    if (lock_unseen && write_denied(open_error)) {
+      message_ = not_writable(state_dir, state_dir, info, "cannot create " + lock_path, open_error);
+    } else if (open_error == EISDIR || open_error == ELOOP) {
       outcome_ = Outcome::refused;
       message_ = not_regular;
     } else {
@@ -123,6 +225,13 @@ StateDirGuard::StateDirGuard(const std::filesystem::path& state_dir) {
       message_ = "refusing state dir " + state_dir.string() + ": cannot lock " + lock_path + ": " +
                  std::strerror(lock_error) + ", so a second magcald could not be kept out";
     }
+    ::close(fd_);
+    fd_ = -1;
+    ::close(dir_fd);
+    return;
+  }
+  if (auto why = writability_problem(state_dir, dir_fd, info)) {
+    message_ = std::move(*why);
     ::close(fd_);
     fd_ = -1;
     ::close(dir_fd);

@@ -13,12 +13,14 @@ class StateDirGuard {
  public:
   enum class Outcome {
     locked,       // ours for the process lifetime
-    unavailable,  // the dir cannot be made or opened, or its lock opened or flock'd: no lock
+    unavailable,  // the dir cannot be made, opened or written (nor its sessions/), or its lock
+                  // opened or flock'd
     refused,      // another user controls the dir, or its lock is not a regular file
     in_use,       // another process holds the lock
   };
 
-  // Creates the dir if missing, checks who can write it, then takes the lock.
+  // Creates the dir if missing, checks who can write it, takes the lock, then checks that this
+  // user can write the dir and its sessions/ (a file created and removed in each).
   explicit StateDirGuard(const std::filesystem::path& state_dir);
   ~StateDirGuard();
   StateDirGuard(const StateDirGuard&) = delete;

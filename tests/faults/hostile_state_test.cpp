@@ -15,11 +15,13 @@ struct Refusal {
   int exit_code = -1;
   std::string log;
 };
-Refusal run_to_exit(const fs::path& state, const std::vector<std::string>& extra = {}) {
+Refusal run_to_exit(const fs::path& state, const std::vector<std::string>& extra = {},
+                    const std::vector<std::string>& command_prefix = {}) {
   DaemonConfig config;
   config.args = {"--device", "/nonexistent/magcal-test-device"};
   config.args.insert(config.args.end(), extra.begin(), extra.end());
   config.state_dir = state;
+  config.command_prefix = command_prefix;
   DaemonProcess daemon(config);
   daemon.start();
   const auto status = daemon.wait_exit(10s);
@@ -181,6 +183,85 @@ TEST(StateDirOwnership, StateDirOwnedByAnotherUserIsRefused) {
             std::string::npos)
       << refusal.log;
   EXPECT_FALSE(fs::exists(state / "sessions"));
+}
+
+// What root's magcald leaves, met by nobody's: a dir root made (0755), with root's 0644 lock
+// and sessions/ in it. Root's lock opens read-only and flock takes it, so only a real write
+// shows the dir is not nobody's to write.
+TEST(StateDirOwnership, AStateDirRootLeftIsRefusedToAnotherUserWithTheChownFix) {
+  ASSERT_EQ(::geteuid(), 0u) << "needs root to leave root's files (CI runs as root)";
+  TempDir dir("magcal-root-left");
+  fs::permissions(dir.path(), fs::perms(0755));  // nobody may reach the state dir
+  const fs::path state = dir.path() / "state";
+  const fs::path lock = state / "magcald.lock";
+  for (const bool root_ran_it : {false, true}) {
+    SCOPED_TRACE(root_ran_it ? "lock and sessions/ there" : "empty");
+    fs::create_directory(state);
+    ASSERT_EQ(::chmod(state.c_str(), 0755), 0);
+    if (root_ran_it) {
+      PtyPair pty;
+      auto daemon = daemon_on(pty.slave_path(), {}, state);
+      expect_clean_exit(*daemon);
+      ASSERT_TRUE(fs::exists(lock));
+      ASSERT_TRUE(fs::is_directory(state / "sessions"));
+    }
+    const std::string before = fs::exists(lock) ? read_text(lock) : "";
+    const Refusal refusal = run_to_exit(state, {}, kAsNobody);
+    EXPECT_EQ(refusal.exit_code, 1) << refusal.log;
+    const std::string cause =
+        root_ran_it ? "cannot create a file in it" : "cannot create " + lock.string();
+    EXPECT_NE(refusal.log.find(state.string() + " is not writable by uid 65534 (nobody) (" + cause +
+                               ": Permission denied)"),
+              std::string::npos)
+        << refusal.log;
+    EXPECT_NE(
+        refusal.log.find("a directory this user (uid 65534) can open and write: chown -R "
+                         "65534:65534 " +
+                         state.string() + " (the packaged unit's StateDirectory= does this itself"),
+        std::string::npos)
+        << refusal.log;
+    EXPECT_EQ(refusal.log.find("remove it"), std::string::npos) << refusal.log;
+    EXPECT_EQ(fs::exists(lock), root_ran_it);
+    EXPECT_EQ(fs::exists(lock) ? read_text(lock) : "", before) << "the lock left as it was";
+    EXPECT_EQ(fs::exists(state / "sessions"), root_ran_it);
+    fs::remove_all(state);
+  }
+}
+
+// nobody's own dir, but root's 0700 sessions/ from a run as root: the sessions in it would be
+// invisible to nobody (and their ids given again), so it is refused, naming sessions/.
+TEST(StateDirOwnership, ASessionsDirRootLeftIsRefusedNotIgnored) {
+  ASSERT_EQ(::geteuid(), 0u) << "needs root to leave root's files (CI runs as root)";
+  TempDir dir("magcal-root-sessions");
+  fs::permissions(dir.path(), fs::perms(0755));
+  const fs::path state = dir.path() / "state";
+  const fs::path sessions = state / "sessions";
+  std::string id;
+  {
+    PtyPair pty;
+    auto daemon = daemon_on(pty.slave_path(), {}, state);
+    const auto started = daemon->post("/start");
+    ASSERT_EQ(started.status, 201) << started.body;
+    id = started.json()["id"];
+    ASSERT_EQ(daemon->post("/stop").status, 200);
+    expect_clean_exit(*daemon);
+  }
+  ASSERT_EQ(::chmod(sessions.c_str(), 0700), 0);
+  for (const fs::path& mine : {state, state / "magcald.lock"})
+    ASSERT_EQ(::chown(mine.c_str(), kNobody, kNobody), 0) << mine;
+  const Refusal refusal = run_to_exit(state, {}, kAsNobody);
+  EXPECT_EQ(refusal.exit_code, 1) << refusal.log;
+  EXPECT_NE(refusal.log.find("refusing state dir " + state.string() + ": " + sessions.string() +
+                             " is not writable by uid 65534 (nobody) (cannot open it: "
+                             "Permission denied)"),
+            std::string::npos)
+      << refusal.log;
+  EXPECT_NE(refusal.log.find("chown -R 65534:65534 " + state.string()), std::string::npos)
+      << refusal.log;
+  std::vector<std::string> names;
+  for (const auto& entry : fs::directory_iterator(sessions))
+    names.push_back(entry.path().filename().string());
+  EXPECT_EQ(names, std::vector<std::string>{id}) << "no session added beside it";
 }
 
 // A file outside the state dir that a planted symlink points at.

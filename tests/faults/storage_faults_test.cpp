@@ -431,6 +431,28 @@ TEST_F(StorageFaults, ReadOnlyStateDirIsReportedAndCollectionIsWrittenOnceWritab
   EXPECT_EQ(daemon->get("/result").json(), served);
 }
 
+// Read-only before the start, the lock there: the lock opens read-only and flock takes it, so
+// only a real write shows that nothing collected would reach the disk. Refused, as root too.
+TEST_F(StorageFaults, AStateDirReadOnlyAtStartIsRefusedThoughItsLockIsThere) {
+  ASSERT_NO_FATAL_FAILURE(mount_tmpfs("4m"));
+  start_daemon();
+  expect_clean_exit(*daemon);
+  ASSERT_TRUE(fs::exists(state / "magcald.lock"));
+  ASSERT_EQ(tmpfs->remount(/*read_only=*/true), "");
+  daemon->start();
+  const auto status = daemon->wait_exit(10s);
+  ASSERT_TRUE(status && WIFEXITED(*status)) << daemon->log_text();
+  EXPECT_EQ(WEXITSTATUS(*status), 1) << daemon->log_text();
+  EXPECT_NE(daemon->log_text().find("refusing state dir " + state.string() + ": " + state.string() +
+                                    " is on a read-only file system (cannot create a file in it: "
+                                    "Read-only file system); sessions would be kept in memory "
+                                    "only and lost at the next restart. Remount it read-write"),
+            std::string::npos)
+      << daemon->log_text();
+  ASSERT_EQ(tmpfs->remount(/*read_only=*/false), "");
+  EXPECT_FALSE(fs::exists(state / "magcald.probe"));
+}
+
 // A verification made while the state dir is read-only is answered, reported like any failed
 // write, and written by a later sync pass once the dir takes writes, as a fit made then is.
 TEST_F(StorageFaults, AVerificationMadeWhileReadOnlyIsWrittenOnceWritable) {

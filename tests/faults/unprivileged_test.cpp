@@ -4,8 +4,11 @@
 // and each test fails at once when it finds itself running as root.
 // Expected: storage.ok = false with the kernel's reason, collection goes on in memory, no exit;
 // when access returns everything collected meanwhile is written. A dir or lock it cannot open
-// at start is refused: it never runs without the lock.
+// at start is refused: it never runs without the lock. Nor does it start on a dir (or sessions/)
+// it cannot write: its sessions would be lost at the next restart.
 #include <sys/stat.h>
+
+#include <map>
 
 #include "fault_support.hpp"
 
@@ -135,6 +138,106 @@ TEST(UnprivilegedStateDir, ALockItCannotOpenIsRefusedAndNothingIsWritten) {
         << refusal.log;
   }
   EXPECT_FALSE(fs::exists(state / "sessions"));
+}
+
+// Every path below `root`, relative to it, with its size (a file) or -1 (a directory).
+std::map<std::string, std::intmax_t> tree_of(const fs::path& root) {
+  std::map<std::string, std::intmax_t> tree;
+  for (const auto& entry : fs::recursive_directory_iterator(root))
+    tree[fs::relative(entry.path(), root).string()] =
+        entry.is_directory() ? -1 : static_cast<std::intmax_t>(entry.file_size());
+  return tree;
+}
+
+// A state dir holding one stopped session of 50 samples, as a daemon left it (lock included).
+std::string state_with_a_session(const fs::path& state) {
+  fs::create_directory(state);
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {}, state);
+  const auto started = daemon->post("/start");
+  EXPECT_EQ(started.status, 201) << started.body;
+  Bridge bridge(9);
+  bridge.send(pty, 50);
+  EXPECT_TRUE(wait_until([&] { return session_samples(*daemon) == 50; }, 10s));
+  EXPECT_EQ(daemon->post("/stop").status, 200);
+  expect_clean_exit(*daemon);
+  return started.json()["id"];
+}
+
+// With its lock there, flock on the read-only lock succeeds: unchecked, it would run with its
+// sessions in memory only (lost at the next restart) beside the ones on disk.
+TEST(UnprivilegedStateDir, AStateDirItCannotWriteIsRefusedThoughItsLockIsThere) {
+  ASSERT_NE(::geteuid(), 0u) << "run as an unprivileged user: root ignores the mode bits";
+  TempDir dir("magcal-unwritable");
+  const fs::path state = dir.path() / "state";
+  state_with_a_session(state);
+  ASSERT_TRUE(fs::exists(state / "magcald.lock"));
+  const auto before = tree_of(state);
+  set_mode(state, 0555);
+  const Refusal refusal = run_to_exit(state);
+  set_mode(state, 0700);
+  EXPECT_EQ(refusal.exit_code, 1) << refusal.log;
+  EXPECT_NE(refusal.log.find("refusing state dir " + state.string() + ": " + state.string() +
+                             " is not writable by uid 65534 (nobody) (cannot create a file in "
+                             "it: Permission denied); sessions would be kept in memory only"),
+            std::string::npos)
+      << refusal.log;
+  EXPECT_NE(refusal.log.find("a directory this user (uid 65534) can open and write: chmod u+rwx " +
+                             state.string() + ", or name another with --state-dir"),
+            std::string::npos)
+      << refusal.log;
+  EXPECT_EQ(tree_of(state), before) << "nothing created, nothing removed";
+}
+
+// An empty dir: there is no lock yet, so the advice is the dir's, not "remove the lock".
+TEST(UnprivilegedStateDir, AnEmptyStateDirItCannotWriteIsRefusedNamingTheDirNotALock) {
+  ASSERT_NE(::geteuid(), 0u) << "run as an unprivileged user: root ignores the mode bits";
+  TempDir dir("magcal-unwritable-empty");
+  const fs::path state = dir.path() / "state";
+  fs::create_directory(state);
+  set_mode(state, 0555);
+  const Refusal refusal = run_to_exit(state);
+  set_mode(state, 0700);
+  EXPECT_EQ(refusal.exit_code, 1) << refusal.log;
+  EXPECT_NE(
+      refusal.log.find(state.string() + " is not writable by uid 65534 (nobody) (cannot " +
+                       "create " + (state / "magcald.lock").string() + ": Permission denied)"),
+      std::string::npos)
+      << refusal.log;
+  EXPECT_NE(refusal.log.find("chmod u+rwx " + state.string()), std::string::npos) << refusal.log;
+  EXPECT_EQ(refusal.log.find("remove it"), std::string::npos) << refusal.log;
+  EXPECT_TRUE(fs::is_empty(state));
+}
+
+// sessions/ it cannot open hides the sessions in it (not loaded, their ids given again); one
+// it can list but not write takes no new session: both refused, the sessions kept as they are.
+TEST(UnprivilegedStateDir, ASessionsDirItCannotOpenOrWriteIsRefusedAndItsSessionsKept) {
+  ASSERT_NE(::geteuid(), 0u) << "run as an unprivileged user: root ignores the mode bits";
+  const struct {
+    mode_t mode;
+    const char* cause;
+  } cases[] = {{0, "cannot open it: Permission denied"},
+               {0500, "cannot create a file in it: Permission denied"}};
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.mode);
+    TempDir dir("magcal-unwritable-sessions");
+    const fs::path state = dir.path() / "state";
+    const fs::path sessions = state / "sessions";
+    const std::string id = state_with_a_session(state);
+    const auto before = tree_of(state);
+    set_mode(sessions, c.mode);
+    const Refusal refusal = run_to_exit(state);
+    set_mode(sessions, 0700);
+    EXPECT_EQ(refusal.exit_code, 1) << refusal.log;
+    EXPECT_NE(refusal.log.find("refusing state dir " + state.string() + ": " + sessions.string() +
+                               " is not writable by uid 65534 (nobody) (" + c.cause + ")"),
+              std::string::npos)
+        << refusal.log;
+    EXPECT_NE(refusal.log.find("chmod u+rwx " + sessions.string()), std::string::npos)
+        << refusal.log;
+    EXPECT_EQ(tree_of(state), before) << "nothing created, nothing removed";
+    EXPECT_TRUE(fs::exists(sessions / id / "samples.csv"));
+  }
 }
 
 // A state file the daemon may not read is a permission problem, not damage: it stays where it
