@@ -94,7 +94,8 @@ const std::vector<magcal::cli::Option<SimCommand>>& program_options() {
         "frames to it"},
        [](O& o, V) { o.use_pty = true; }},
       {{"linger", "SECONDS", "10",
-        "--pty: after the last frame, wait up to this long for the reader to take every byte"},
+        "with --pty, after the last frame, wait up to this long for the reader to take every "
+        "byte"},
        [](O& o, V v) { o.linger_s = parse_number(v); }},
       {{"samples-out", "FILE", "",
         "for each frame, 'x y z 1' (intact) or 'x y z 0', after a chip line and a header "
@@ -135,7 +136,7 @@ void parse_command_line(int argc, char** argv, SimCommand& command) {
 void print_help() {
   const std::string text =
       std::string(kUsageLine) +
-      "\n"
+      "\n\n"
       "Plays a USB-serial bridge with a magnetometer inside a device turned by hand.\n"
       "\n"
       "options:\n" +

@@ -3,6 +3,7 @@
 // top-level --help, which lists the commands and no option of theirs).
 #include <unistd.h>
 
+#include <algorithm>
 #include <regex>
 #include <set>
 #include <sstream>
@@ -49,6 +50,38 @@ std::vector<std::string> commands_of(const std::string& help) {
     }
   }
   return commands;
+}
+
+// An option as --help lists it: its heading ("--linger SECONDS", "-h, --help") and the first
+// word of its description (on the heading's line, or the next one when the heading is long).
+struct HelpEntry {
+  std::string heading;
+  std::string first_word;
+};
+
+std::vector<HelpEntry> entries_of(const std::string& help) {
+  std::vector<HelpEntry> entries;
+  // Two spaces, the heading (single spaces inside: `--on-result "PROGRAM ARGS"`), then two or
+  // more spaces before the description.
+  const std::regex line(R"(^  (-[^ ].*?)(?: {2,}(\S+).*)?$)");
+  std::istringstream in(help);
+  for (std::string text; std::getline(in, text);) {
+    std::smatch match;
+    if (std::regex_match(text, match, line)) {
+      entries.push_back({match[1], match[2]});
+    } else if (!entries.empty() && entries.back().first_word.empty()) {
+      std::istringstream words(text);
+      words >> entries.back().first_word;
+    }
+  }
+  return entries;
+}
+
+std::vector<std::string> lines_of(const std::string& text) {
+  std::vector<std::string> lines;
+  std::istringstream in(text);
+  for (std::string line; std::getline(in, line);) lines.push_back(line);
+  return lines;
 }
 
 bool have(const char* path) {
@@ -125,6 +158,60 @@ TEST_F(ManPage, TheDaemonsAndTheSimulatorsPagesHaveEachOfTheirOptions) {
     const std::string page = rendered_page(program, "summary", scratch);
     for (const std::string& option : options)
       EXPECT_NE(page.find(option), std::string::npos) << option;
+  }
+}
+
+// help2man takes a line of --help that opens with a dash for an option's heading and a
+// description's lines for one paragraph: a description opening with "--pty:" ran into its
+// heading's line, and a usage line with no blank line after it ran into the description.
+TEST_F(ManPage, EachOptionIsAnEntryOfItsOwnAndTheUsageLineAParagraph) {
+  for (const char* program : {MAGCALD_BIN, MAGCAL_SIM_PATH}) {
+    SCOPED_TRACE(program);
+    TempDir scratch("magcal-man");
+    const auto help = run({program, "--help"}, scratch.path());
+    ASSERT_EQ(help.exit_code, 0) << help.err;
+    const std::vector<HelpEntry> entries = entries_of(help.out);
+    EXPECT_GE(entries.size(), 3u) << help.out;
+    const std::vector<std::string> page = lines_of(rendered_page(program, "summary", scratch));
+
+    const std::string usage = help.out.substr(0, help.out.find('\n'));
+    const auto description = std::find(page.begin(), page.end(), "DESCRIPTION");
+    ASSERT_TRUE(description != page.end() && page.end() - description > 3);
+    EXPECT_EQ(description[1], "       " + usage);
+    EXPECT_EQ(description[2], "");
+
+    // An entry is its heading at the page's option indent, then its description indented
+    // further (on the heading's line when the heading is short), starting as --help's does.
+    // (help2man's entries: the heading at 7 columns, the description at 14.)
+    const std::string indent(7, ' ');
+    for (const HelpEntry& entry : entries) {
+      SCOPED_TRACE(entry.heading);
+      const auto heading = std::find_if(page.begin(), page.end(), [&](const std::string& line) {
+        return line.rfind(indent + entry.heading, 0) == 0 &&
+               (line.size() == indent.size() + entry.heading.size() ||
+                line[indent.size() + entry.heading.size()] == ' ');
+      });
+      ASSERT_NE(heading, page.end()) << entry.heading << " has no entry";
+      const std::string rest = heading->substr(indent.size() + entry.heading.size());
+      std::string first_word;
+      if (rest.empty()) {
+        ASSERT_NE(heading + 1, page.end());
+        const std::string& next = heading[1];
+        EXPECT_EQ(next.rfind(indent + "       ", 0), 0u) << "not indented under it: " << next;
+        std::istringstream(next) >> first_word;
+      } else {
+        // A short heading shares its line with the description, which starts in the same
+        // column as the longer headings' descriptions below them.
+        EXPECT_EQ(heading->find_first_not_of(' ', indent.size() + entry.heading.size()),
+                  2 * indent.size())
+            << *heading;
+        std::istringstream(rest) >> first_word;
+      }
+      EXPECT_EQ(first_word, entry.first_word) << *heading;
+      // The description's lines stay indented under the heading up to the blank line.
+      for (auto line = heading + 1; line != page.end() && !line->empty(); ++line)
+        EXPECT_EQ(line->rfind(indent + "       ", 0), 0u) << "out of its entry: " << *line;
+    }
   }
 }
 
