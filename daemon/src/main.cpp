@@ -295,7 +295,7 @@ std::optional<int> bind_http(std::optional<magcal::web::HttpServer>& server, Dae
     server.emplace(service, server_options_of(options, token));
     port = server->bind();
   } catch (const std::invalid_argument& error) {
-    log::error(std::string("--listen: ") + error.what());
+    log::error(options.listen_given_by + ": " + error.what());
     return kExitUsage;
   } catch (const std::exception& error) {
     log::error(error.what());  // says "cannot listen on HOST:PORT: why" itself
@@ -478,6 +478,9 @@ int main(int argc, char** argv) {
   Options options;
   try {
     options = parse_options(args);
+  } catch (const ConfigFileError& error) {
+    std::fprintf(stderr, "<3>magcald: %s\n", error.what());
+    return kExitUsage;
   } catch (const OptionsError& error) {
     std::fprintf(stderr, "<3>magcald: %s\n<3>%s\n<3>`magcald --help` lists the options.\n",
                  error.what(), usage_line());

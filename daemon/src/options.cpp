@@ -285,9 +285,8 @@ std::string unquoted(const std::string& value, const std::string& where) {
   return value.substr(1, value.size() - 2);
 }
 
-}  // namespace
-
-void apply_config_file(const std::string& path, Options& options) {
+// apply_config_file's work, whose errors it passes on as ConfigFileError.
+void apply_config_lines(const std::string& path, Options& options) {
   // Read whole and bounded first: a FIFO, a device or a directory named by --config must stop
   // start-up (or a reload) with a reason, never block it or read as an empty file.
   std::string text;
@@ -332,11 +331,22 @@ void apply_config_file(const std::string& path, Options& options) {
       continue;
     }
     apply(options, key, value, where);
+    if (key == "listen") options.listen_given_by = path + ":" + std::to_string(number) + ": listen";
   }
   try {
     report::check_acceptance_limits(options.acceptance);
   } catch (const report::AcceptanceError& error) {
     throw OptionsError(path + ": " + error.what());
+  }
+}
+
+}  // namespace
+
+void apply_config_file(const std::string& path, Options& options) {
+  try {
+    apply_config_lines(path, options);
+  } catch (const OptionsError& error) {
+    throw ConfigFileError(error.what());
   }
 }
 
@@ -368,6 +378,7 @@ Options parse_options(const std::vector<std::string>& args) {
   for (const cli::Given* given : flags) {
     const std::string key(option_table()[given->row].name);
     apply(options, key, given->value, "option --" + key + ": ");
+    if (key == "listen") options.listen_given_by = "--listen";
   }
   if (options.token_file && options.token_credential)
     throw OptionsError("token-file and token-credential name two tokens: set one of them");

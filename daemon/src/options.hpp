@@ -34,6 +34,8 @@ struct Options {
   protocol::Units input_units = protocol::Units::counts;
   std::string listen_host = "127.0.0.1";
   int listen_port = 8750;  // 0 = any free port (tests read it from the log)
+  // Where the listen address was given, for its refusal: "--listen" or "FILE:LINE: listen".
+  std::string listen_given_by = "--listen";
   std::string state_dir = "/var/lib/magcal";
   // The bearer token: a file, or a systemd credential's name ($CREDENTIALS_DIRECTORY/NAME, for a
   // unit whose user cannot own a file: DynamicUser=). At most one of the two.
@@ -86,12 +88,20 @@ class OptionsError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-// Parses argv (and the --config file it names, applied first). Throws OptionsError.
+// A config file that cannot be read or holds a bad line: its FILE:LINE message says it all. The
+// command line was right, so no usage line follows it (under Restart=on-failure each try logs it).
+class ConfigFileError : public OptionsError {
+ public:
+  using OptionsError::OptionsError;
+};
+
+// Parses argv (and the --config file it names, applied first). Throws OptionsError (a
+// ConfigFileError for the file).
 Options parse_options(const std::vector<std::string>& args);
 
 // Applies the config file's `key = value` lines ('#' starts a comment) to `options`; after an
 // `[acceptance]` line the keys are acceptance limits (report/acceptance.hpp).
-// Throws OptionsError naming "file:line" for an unknown key or a bad value.
+// Throws ConfigFileError naming "file:line" for an unknown key or a bad value.
 void apply_config_file(const std::string& path, Options& options);
 
 // "usage: magcald [options]", and the whole --help text, both from the option table.

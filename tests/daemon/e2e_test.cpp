@@ -8,6 +8,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -528,8 +529,22 @@ TEST(Daemon, ConfigFileErrorsAreNamedAndFlagsOverrideTheFile) {
   const fs::path conf = dir.path() / "magcald.conf";
   std::ofstream(conf) << "# test\nstale-after = 0.3\nbaud = 9600x\n";
   const std::string refused = refusal_log(conf);
-  EXPECT_NE(refused.find(conf.string() + ":3: bad value '9600x' for 'baud'"), std::string::npos)
+  EXPECT_EQ(refused.rfind("<3>magcald: " + conf.string() + ":3: bad value '9600x' for 'baud'", 0),
+            0u)
       << refused;
+  // The command line was right: the message alone, one line per try under Restart=on-failure.
+  EXPECT_EQ(std::count(refused.begin(), refused.end(), '\n'), 1) << refused;
+  EXPECT_EQ(refused.find("usage:"), std::string::npos) << refused;
+  // A bad flag is a usage error, and says so.
+  std::ofstream(conf) << "stale-after = 0.3\n";
+  auto flag = daemon_with_config(conf, {"--baud", "9600x"});
+  const auto flag_status = flag->wait_exit(5s);
+  ASSERT_TRUE(flag_status) << flag->log_text();
+  EXPECT_EQ(exit_code(*flag_status), 2);
+  EXPECT_NE(flag->log_text().find("option --baud: bad value '9600x' for 'baud'"), std::string::npos)
+      << flag->log_text();
+  EXPECT_NE(flag->log_text().find("\n<3>usage: magcald [options]\n"), std::string::npos)
+      << flag->log_text();
 
   // The file names a device that is not there; the flag's device wins.
   PtyPair pty;
@@ -567,6 +582,23 @@ TEST(Daemon, AListenerBeyondLoopbackWithoutATokenIsRefusedNamingEveryWayToGiveOn
   EXPECT_EQ(help.exit_code, 0) << help.err;
   EXPECT_NE(words_of(help.out).find("beyond loopback give a token with " + ways), std::string::npos)
       << help.out;
+
+  // From the config file: the refusal names the key, the file and the line.
+  const fs::path conf = scratch.path() / "magcald.conf";
+  std::ofstream(conf) << "# lab\nlisten = 0.0.0.0:0\n";
+  DaemonConfig from_file;
+  from_file.add_listen = false;
+  from_file.args = {"--device", "sim", "--config", conf.string()};
+  DaemonProcess configured(from_file);
+  configured.start();
+  const auto configured_status = configured.wait_exit(10s);
+  ASSERT_TRUE(configured_status) << configured.log_text();
+  EXPECT_EQ(exit_code(*configured_status), 2) << configured.log_text();
+  EXPECT_NE(configured.log_text().find(conf.string() +
+                                       ":2: listen: refusing to listen on '0.0.0.0' without a "
+                                       "token"),
+            std::string::npos)
+      << configured.log_text();
 }
 
 TEST(Daemon, AConfigKeySetTwiceStopsStartUpAndALeadingByteOrderMarkDoesNot) {
