@@ -33,6 +33,13 @@ target_link_libraries(magcald_core
   PRIVATE magcal_warnings)
 target_link_libraries(magcald_core PUBLIC magcal_version)
 target_compile_definitions(magcald_core PUBLIC BOOST_ASIO_NO_DEPRECATED)
+# --help names magcald.md where this build installs it (the install rules below).
+set_property(SOURCE src/options.cpp APPEND PROPERTY COMPILE_DEFINITIONS
+  MAGCAL_DOC_DIR="${CMAKE_INSTALL_FULL_DOCDIR}")
+
+# The unit names man:magcald(1) only where a man page is installed with it: debian/rules makes
+# the pages (help2man) and sets this; `cmake --install` installs none.
+option(MAGCAL_UNIT_MAN_PAGE "the installed unit's Documentation= names man:magcald(1)" OFF)
 
 # Asio 1.18's scheduler trips g++ 12's -Wnull-dereference once inlined at -O2 (a middle-end
 # warning, so the system-header exemption does not catch it); only the files using Asio opt out.
@@ -51,8 +58,9 @@ target_link_libraries(magcald PRIVATE magcald_core magcal_input magcal_warnings)
 install(TARGETS magcald RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # The unit, the udev rule and the example config. The unit is written at install time so it names
-# the installed binary and config for the prefix given to `cmake --install --prefix` (/usr ->
-# /usr/bin/magcald and /etc/magcal/magcald.conf; /usr/local -> /usr/local/bin, /usr/local/etc).
+# the installed binary, config and documents for the install prefix (/usr -> /usr/bin/magcald,
+# /etc/magcal/magcald.conf, /usr/share/doc/magcal; /usr/local -> /usr/local/bin, /usr/local/etc,
+# /usr/local/share/doc/magcal).
 set(MAGCAL_UNIT_SOURCE "${PROJECT_SOURCE_DIR}/systemd/magcald.service")
 set(MAGCAL_CONF_SOURCE "${PROJECT_SOURCE_DIR}/systemd/magcald.conf")
 set(_magcal_install_code [[
@@ -61,9 +69,25 @@ set(_magcal_install_code [[
   else()
     set(_magcal_etc "${CMAKE_INSTALL_PREFIX}/etc")
   endif()
+  # magcald --help names the doc directory of the prefix it was configured with.
+  if(NOT CMAKE_INSTALL_PREFIX STREQUAL "@CMAKE_INSTALL_PREFIX@")
+    message(WARNING "installing into ${CMAKE_INSTALL_PREFIX}, but magcald was configured for "
+      "@CMAKE_INSTALL_PREFIX@ and its --help names @CMAKE_INSTALL_FULL_DOCDIR@: configure with "
+      "-DCMAKE_INSTALL_PREFIX=${CMAKE_INSTALL_PREFIX} instead of --prefix")
+  endif()
   file(READ "@MAGCAL_UNIT_SOURCE@" _unit)
   string(REPLACE "/usr/local/bin/magcald" "${CMAKE_INSTALL_PREFIX}/@CMAKE_INSTALL_BINDIR@/magcald" _unit "${_unit}")
   string(REPLACE "/etc/magcal/magcald.conf" "${_magcal_etc}/magcal/magcald.conf" _unit "${_unit}")
+  string(REPLACE "file:///usr/share/doc/magcal/" "file://${CMAKE_INSTALL_PREFIX}/@CMAKE_INSTALL_DOCDIR@/"
+                 _unit "${_unit}")
+  if(NOT @MAGCAL_UNIT_MAN_PAGE@)
+    string(REPLACE "\nDocumentation=man:magcald(1)\n" "\n" _unit "${_unit}")
+  endif()
+  string(FIND "${_unit}" "file://${CMAKE_INSTALL_PREFIX}/@CMAKE_INSTALL_DOCDIR@/magcald.md" _doc)
+  string(FIND "${_unit}" "man:" _man)
+  if(_doc EQUAL -1 OR (NOT @MAGCAL_UNIT_MAN_PAGE@ AND NOT _man EQUAL -1))
+    message(FATAL_ERROR "magcald.service: its Documentation= lines are not the ones rewritten here")
+  endif()
   set(_dir "$ENV{DESTDIR}${CMAKE_INSTALL_PREFIX}/lib/systemd/system")
   message(STATUS "Installing: ${_dir}/magcald.service")
   file(MAKE_DIRECTORY "${_dir}")
@@ -76,7 +100,6 @@ set(_magcal_install_code [[
   string(REPLACE "\nStateDirectory=magcal\n" "\nStateDirectory=magcal-%i\n" _template "${_template}")
   string(REPLACE "\nDescription=magcal magnetometer calibration daemon\n"
                  "\nDescription=magcal magnetometer calibration daemon on /dev/%i\n" _template "${_template}")
-  string(REGEX REPLACE "\n\\[Install\\].*$" "\n" _template "${_template}")
   if(_template STREQUAL _unit OR NOT _template MATCHES "%i.conf" OR NOT _template MATCHES "StateDirectory=magcal-%i")
     message(FATAL_ERROR "magcald@.service: magcald.service no longer has the lines it is made from")
   endif()

@@ -25,7 +25,8 @@ fi
 # is a large part of compiling Eigen, Asio and httplib, and -g never changes the code GCC makes.
 # (The tests add line tables, -g1: tests/CMakeLists.txt.)
 # Debian's arm64 build flags, as the package's (debian/rules: its hardening options, -g taken
-# out): the tests run the programs the .deb ships, and its build finds these objects in ccache.
+# out) and its prefix (--help names the doc dir under it): the tests run the programs the .deb
+# ships, and its build finds these objects in ccache.
 rule() { sed -n "s/^export $1 = //p" debian/rules; }
 deb_flags() {
   DEB_BUILD_MAINT_OPTIONS=$(rule DEB_BUILD_MAINT_OPTIONS) \
@@ -35,6 +36,7 @@ deb_flags() {
 }
 cmake -S . -B "$build" -DCMAKE_TOOLCHAIN_FILE="$PWD/cmake/aarch64-linux-gnu.cmake" \
   -DMAGCAL_ARM64_SYSROOT="$sysroot" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAGCAL_WERROR=ON \
+  -DCMAKE_INSTALL_PREFIX=/usr \
   "-DCMAKE_C_FLAGS=$(deb_flags CFLAGS) $(deb_flags CPPFLAGS)" \
   "-DCMAKE_CXX_FLAGS=$(deb_flags CXXFLAGS) $(deb_flags CPPFLAGS)" \
   "-DCMAKE_EXE_LINKER_FLAGS=$(deb_flags LDFLAGS)" \

@@ -74,7 +74,8 @@ deb_flags() {
   options=$(sed -n 's/^export DEB_BUILD_MAINT_OPTIONS = //p' debian/rules)
   DEB_BUILD_MAINT_OPTIONS=$options dpkg-buildflags --get "$1"
 }
-release_flags=(-DCMAKE_BUILD_TYPE=RelWithDebInfo
+# And its prefix: magcald --help names the doc dir under it.
+release_flags=(-DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_INSTALL_PREFIX=/usr
   "-DCMAKE_C_FLAGS=$(deb_flags CFLAGS) $(deb_flags CPPFLAGS)"
   "-DCMAKE_CXX_FLAGS=$(deb_flags CXXFLAGS) $(deb_flags CPPFLAGS)"
   "-DCMAKE_EXE_LINKER_FLAGS=$(deb_flags LDFLAGS)")

@@ -425,8 +425,9 @@ std::string usage_text() {
   return std::string(usage_line()) +
          "\n\n"
          "Reads a 3-axis magnetometer through a USB-serial bridge, keeps calibration sessions and\n"
-         "serves them over HTTP. Documentation: magcald.md in the doc directory\n"
-         "(/usr/share/doc/magcal/magcald.md from the package; daemon/README.md in the source).\n"
+         "serves them over HTTP. Documentation: " MAGCAL_DOC_DIR
+         "/magcald.md\n"
+         "(daemon/README.md in the source).\n"
          "\n"
          "options:\n" +
          cli::options_help(option_rows());

@@ -7,7 +7,8 @@ target_link_libraries(daemon_e2e_test PRIVATE magcal_test_support magcal_sim mag
   GTest::gtest_main magcal_warnings util)
 # /metrics as written before its table of metrics; a new metric adds its lines there too.
 target_compile_definitions(daemon_e2e_test PRIVATE
-  MAGCAL_METRICS_GOLDEN="${CMAKE_CURRENT_SOURCE_DIR}/metrics_with_a_session.prom")
+  MAGCAL_METRICS_GOLDEN="${CMAKE_CURRENT_SOURCE_DIR}/metrics_with_a_session.prom"
+  MAGCAL_DOC_DIR="${CMAKE_INSTALL_FULL_DOCDIR}")
 gtest_discover_tests(daemon_e2e_test DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 
 add_executable(daemon_unit_test unit_test.cpp)
@@ -33,10 +34,14 @@ endif()
 # cmake --install lays out bin, unit, udev rule, config and documents (into a scratch DESTDIR),
 # and a second install keeps an edited config.
 # The installed documents' links are checked by check_doc_links.py (python3, a CI dependency).
+# systemctl --root enables the template in the scratch root, as an operator would on the machine.
 find_program(PYTHON3 python3 REQUIRED)
+find_program(SYSTEMCTL systemctl)
 add_test(NAME daemon_install_layout
   COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY_DIR} -DSOURCE=${PROJECT_SOURCE_DIR}
           -DOUT=${CMAKE_CURRENT_BINARY_DIR}/install-root -DPYTHON3=${PYTHON3}
+          -DSYSTEMCTL=${SYSTEMCTL} -DPREFIX=${CMAKE_INSTALL_PREFIX}
+          -DDOCDIR=${CMAKE_INSTALL_FULL_DOCDIR}
           -P ${CMAKE_CURRENT_SOURCE_DIR}/check_install.cmake)
 
 # Units from the frames and the autopilot exports' query parameters, end to end.

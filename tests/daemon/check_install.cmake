@@ -1,17 +1,31 @@
 # `cmake --install` of daemon/ into a scratch DESTDIR with prefix /usr: the binary, the unit
 # (naming the installed binary and config), the udev rule and the example config land where
 # systemd, udev and the unit expect them; a second install keeps an edited config.
+# Then with the prefix the build was configured with (PREFIX, its doc dir DOCDIR, the one
+# magcald --help names): the unit names the documents there, and no man page, which only the
+# .deb installs.
 file(REMOVE_RECURSE "${OUT}")
-function(install_daemon)
-  execute_process(COMMAND ${CMAKE_COMMAND} -E env DESTDIR=${OUT} ${CMAKE_COMMAND}
-                          -DCMAKE_INSTALL_PREFIX=/usr -P ${BUILD}/daemon/cmake_install.cmake
+function(install_daemon)  # install_daemon(): into OUT, prefix /usr; install_daemon(ROOT): the configured one
+  set(root "${OUT}")
+  set(prefix -DCMAKE_INSTALL_PREFIX=/usr)
+  if(ARGC GREATER 0)
+    set(root "${ARGV0}")
+    set(prefix "")
+  endif()
+  execute_process(COMMAND ${CMAKE_COMMAND} -E env DESTDIR=${root} ${CMAKE_COMMAND}
+                          ${prefix} -P ${BUILD}/daemon/cmake_install.cmake
                   RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
   if(NOT rc EQUAL 0)
     message(FATAL_ERROR "install failed (${rc}):\n${out}${err}")
   endif()
   set(out "${out}" PARENT_SCOPE)
+  set(err "${err}" PARENT_SCOPE)
 endfunction()
 install_daemon()
+# Installed elsewhere than configured for, --help would name documents that are not there.
+if(NOT PREFIX STREQUAL "/usr" AND NOT err MATCHES "configure with[ \n]+-DCMAKE_INSTALL_PREFIX=/usr")
+  message(FATAL_ERROR "an install under /usr of a build configured for ${PREFIX} says nothing:\n${err}")
+endif()
 foreach(f usr/bin/magcald usr/lib/systemd/system/magcald.service
           usr/lib/systemd/system/magcald@.service usr/lib/modules-load.d/magcal-serial.conf
           usr/lib/udev/rules.d/99-magcal.rules etc/magcal/magcald.conf
@@ -43,6 +57,45 @@ foreach(doc IN LISTS docs)
     message(FATAL_ERROR "the unit's Documentation= names ${doc}, which is not installed")
   endif()
 endforeach()
+if(unit MATCHES "man:")
+  message(FATAL_ERROR "the installed unit names a man page, which cmake --install does not install")
+endif()
+
+# The template can be enabled per bridge (systemctl enable magcald@NAME), as well as started by
+# the udev rule's SYSTEMD_WANTS.
+file(READ "${OUT}/usr/lib/systemd/system/magcald@.service" template)
+if(NOT template MATCHES "\n\\[Install\\]\nWantedBy=multi-user.target\n")
+  message(FATAL_ERROR "magcald@.service has no [Install] section:\n${template}")
+endif()
+if(NOT SYSTEMCTL)
+  message(FATAL_ERROR "no systemctl: it checks that the template can be enabled")
+endif()
+execute_process(COMMAND ${SYSTEMCTL} --root=${OUT} enable magcald@magcal-bridge-rig3.service
+                RESULT_VARIABLE rc OUTPUT_VARIABLE enabled ERROR_VARIABLE enabled)
+set(wants "${OUT}/etc/systemd/system/multi-user.target.wants/magcald@magcal-bridge-rig3.service")
+if(NOT rc EQUAL 0 OR NOT IS_SYMLINK "${wants}")
+  message(FATAL_ERROR "systemctl enable magcald@magcal-bridge-rig3.service failed (${rc}):\n${enabled}")
+endif()
+
+set(configured "${OUT}/configured")
+install_daemon("${configured}")
+if(err MATCHES "configure with")
+  message(FATAL_ERROR "an install under the configured prefix warns:\n${err}")
+endif()
+file(READ "${configured}${PREFIX}/lib/systemd/system/magcald.service" unit)
+string(REGEX MATCHALL "file://[^ \n]+" docs "${unit}")
+list(LENGTH docs count)
+if(count LESS 2 OR unit MATCHES "man:")
+  message(FATAL_ERROR "the unit installed under ${PREFIX} names ${docs} (and man: ?):\n${unit}")
+endif()
+foreach(doc IN LISTS docs)
+  string(REPLACE "file://" "" doc "${doc}")
+  get_filename_component(dir "${doc}" DIRECTORY)
+  if(NOT dir STREQUAL DOCDIR OR NOT EXISTS "${configured}${doc}")
+    message(FATAL_ERROR "the unit installed under ${PREFIX} names ${doc}, not installed in ${DOCDIR}")
+  endif()
+endforeach()
+file(REMOVE_RECURSE "${configured}")
 
 # The config: installed as shipped when absent, kept when edited, with the shipped one beside it.
 set(conf "${OUT}/etc/magcal/magcald.conf")

@@ -601,6 +601,17 @@ TEST(Daemon, AListenerBeyondLoopbackWithoutATokenIsRefusedNamingEveryWayToGiveOn
       << configured.log_text();
 }
 
+// --help names the documentation where this build's `cmake --install` puts it.
+TEST(Daemon, HelpNamesTheDocumentationWhereThisBuildInstallsIt) {
+  TempDir scratch("magcald-help");
+  const RunResult help = run({magcald_path().string(), "--help"}, scratch.path(), 10s);
+  EXPECT_EQ(help.exit_code, 0) << help.err;
+  EXPECT_NE(
+      words_of(help.out).find(std::string("Documentation: ") + MAGCAL_DOC_DIR + "/magcald.md"),
+      std::string::npos)
+      << help.out;
+}
+
 TEST(Daemon, AConfigKeySetTwiceStopsStartUpAndALeadingByteOrderMarkDoesNot) {
   TempDir dir("magcald-conf");
   const fs::path conf = dir.path() / "magcald.conf";
