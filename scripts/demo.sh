@@ -17,7 +17,7 @@ if [[ $port != 0 ]] && (exec 3<>"/dev/tcp/127.0.0.1/$port") 2>/dev/null; then
     "own daemon: set MAGCAL_DEMO_PORT to a free port, or leave it unset to get one" >&2
   exit 1
 fi
-scripts/install-deps.sh
+scripts/install-deps.sh demo
 echo "== building (first time: a few minutes)" >&2
 mkdir -p build
 if ! { cmake -S . -B build/demo -DCMAKE_BUILD_TYPE=Release -DMAGCAL_BUILD_TESTS=OFF -DMAGCAL_BUILD_BENCH=OFF &&
