@@ -80,12 +80,13 @@ set(_magcal_install_code [[
   string(REPLACE "/etc/magcal/magcald.conf" "${_magcal_etc}/magcal/magcald.conf" _unit "${_unit}")
   string(REPLACE "file:///usr/share/doc/magcal/" "file://${CMAKE_INSTALL_PREFIX}/@CMAKE_INSTALL_DOCDIR@/"
                  _unit "${_unit}")
-  if(NOT @MAGCAL_UNIT_MAN_PAGE@)
+  set(_man_page "@MAGCAL_UNIT_MAN_PAGE@")  # a variable: a bare ON in if() is policy-dependent
+  if(NOT _man_page)
     string(REPLACE "\nDocumentation=man:magcald(1)\n" "\n" _unit "${_unit}")
   endif()
   string(FIND "${_unit}" "file://${CMAKE_INSTALL_PREFIX}/@CMAKE_INSTALL_DOCDIR@/magcald.md" _doc)
-  string(FIND "${_unit}" "man:" _man)
-  if(_doc EQUAL -1 OR (NOT @MAGCAL_UNIT_MAN_PAGE@ AND NOT _man EQUAL -1))
+  string(FIND "${_unit}" "\nDocumentation=man:" _man)
+  if(_doc EQUAL -1 OR (NOT _man_page AND NOT _man EQUAL -1))
     message(FATAL_ERROR "magcald.service: its Documentation= lines are not the ones rewritten here")
   endif()
   set(_dir "$ENV{DESTDIR}${CMAKE_INSTALL_PREFIX}/lib/systemd/system")
