@@ -23,9 +23,11 @@
 //   already corrected field by it. The calibrator never sees that gain, so DIA/ODI hold the
 //   same soft iron as ArduPilot's own calibration would, and the field the EKF gets is that
 //   gain times the one the file describes, as it is after an onboard calibration.
-//   CompassCalibrator::fit_acceptable() accepts DIA in (0.2, 5), |ODI| < 1, |OFS| below
-//   COMPASS_OFFS_MAX (default 1800 mG) and a field radius in (150, 950) mG; COMPASS_SCALE is
-//   only applied within 0.85..1.4, so 1 is written over any leftover value.
+//   CompassCalibrator::fit_acceptable() accepts DIA in (0.2, 5), |ODI| < 1, each OFS axis below
+//   COMPASS_OFFS_MAX (default 1800 mG) and a field radius in (150, 950) mG; AP_Arming's
+//   compass_checks then refuses to arm when the offset vector's length is beyond
+//   COMPASS_OFFS_MAX ("Compass offsets too high"); COMPASS_SCALE is only applied within
+//   0.85..1.4, so 1 is written over any leftover value.
 // - PX4. The driver remaps and publishes gauss: HMC5883::collect gives (-y, x, z) for an
 //   external and (y, -x, z) for an internal sensor at its default 1.9 Ga (1/820 G per count);
 //   QMC5883L::RunImpl gives (x, -y, -z) at +-2 G (1/12000 G per count). PX4Magnetometer::update
@@ -471,10 +473,13 @@ Eigen::Matrix3d ardupilot_sensor_frame(const DriverFacts& f, bool external) {
 // ArduPilot's acceptance limits (CompassCalibrator::fit_acceptable, Compass OFFS_MAX default).
 constexpr double kArduPilotDiagMin = 0.2;
 constexpr double kArduPilotDiagMax = 5.0;
-constexpr double kArduPilotOffdiagMax = 1.0;    // "absolute of sine/cosine output cannot be > 1"
-constexpr double kArduPilotOffsetMaxMg = 1800;  // AP_COMPASS_OFFSETS_MAX_DEFAULT
-constexpr double kArduPilotRadiusMinMg = 150;   // FIELD_RADIUS_MIN: "Earth's ... 250-850 mG"
-constexpr double kArduPilotRadiusMaxMg = 950;   // FIELD_RADIUS_MAX
+constexpr double kArduPilotOffdiagMax = 1.0;  // "absolute of sine/cosine output cannot be > 1"
+// AP_COMPASS_OFFSETS_MAX_DEFAULT: fit_acceptable holds each axis below it, and AP_Arming's
+// compass_checks the vector's length (`offsets.length() > _compass.get_offsets_max()`), so
+// three axes of 1050 mG pass the first and fail the second.
+constexpr double kArduPilotOffsetMaxMg = 1800;
+constexpr double kArduPilotRadiusMinMg = 150;  // FIELD_RADIUS_MIN: "Earth's ... 250-850 mG"
+constexpr double kArduPilotRadiusMaxMg = 950;  // FIELD_RADIUS_MAX
 
 // A calibration in datasheet axes and one physical unit, ready for an autopilot.
 struct PhysicalCalibration {
@@ -571,8 +576,21 @@ std::string param_line_ardupilot(const char* name, double value) {
   return std::string(name) + "," + number_text(value) + "\n";
 }
 
+// A field far from Earth's is most often samples fitted in the wrong unit (counts taken as uT:
+// 10 x; uT as gauss: 100 x), which scales the offsets alike: so each export checks the field
+// before its other limits, and both ask the same question. `range`: the target's, with its
+// source; `unit`: its symbol.
+ExportRefused field_refused(ExportRefusal refusal, double radius, const char* unit,
+                            const std::string& range) {
+  return ExportRefused(refusal, "the field radius " + number_text(radius) + " " + unit +
+                                    " is outside " + range + ": are the samples' units right?");
+}
+
 void check_ardupilot_limits(const Eigen::Vector3d& ofs, const Eigen::Matrix3d& m,
                             double radius_mg) {
+  if (!(radius_mg > kArduPilotRadiusMinMg && radius_mg < kArduPilotRadiusMaxMg))
+    throw field_refused(ExportRefusal::ardupilot_limits, radius_mg, "mG",
+                        "ArduPilot's 150..950 mG (CompassCalibrator FIELD_RADIUS_MIN/MAX)");
   const char* axis[] = {"X", "Y", "Z"};
   for (Eigen::Index i = 0; i < 3; ++i) {
     if (!(m(i, i) > kArduPilotDiagMin && m(i, i) < kArduPilotDiagMax))
@@ -591,10 +609,13 @@ void check_ardupilot_limits(const Eigen::Vector3d& ofs, const Eigen::Matrix3d& m
                           std::string("COMPASS_ODI_") + axis[i] + " = " + number_text(odi[i]) +
                               " is not within ArduPilot's |ODI| < 1");
   }
-  if (!(radius_mg > kArduPilotRadiusMinMg && radius_mg < kArduPilotRadiusMaxMg))
+  // Pre-arm: ArduPilot passes a length equal to the limit (`>`).
+  if (!(ofs.norm() <= kArduPilotOffsetMaxMg))
     throw ExportRefused(ExportRefusal::ardupilot_limits,
-                        "the field radius " + number_text(radius_mg) +
-                            " mG is outside ArduPilot's 150..950 mG (FIELD_RADIUS_MIN/MAX)");
+                        "the offset's length |OFS| = " + number_text(ofs.norm()) +
+                            " mG is beyond COMPASS_OFFS_MAX's default 1800 mG: ArduPilot's "
+                            "pre-arm check refuses to arm (\"Compass offsets too high\", "
+                            "AP_Arming::compass_checks)");
 }
 
 // ArduPilot's defaults-file loader reads a line with fgets(line, 99) into char line[100]
@@ -711,8 +732,9 @@ std::string render_ardupilot(const StoredCalibration& cal, const json& result,
 }
 
 // PX4's own checks of a calibration: its mag calibration warns of saturation beyond an offset of
-// 1.3 G (MAG_MAX_OFFSET_LEN, commander/mag_calibration.cpp: "the maximum measurement range is
-// ~1.9 Ga, the earth field is ~0.6 Ga"), and EKF2 takes a field of 0.45 +- 0.40 G for Earth's
+// 1.3 G on any axis (MAG_MAX_OFFSET_LEN, commander/mag_calibration.cpp, which compares each
+// axis despite the name: "the maximum measurement range is ~1.9 Ga, the earth field is
+// ~0.6 Ga"), and EKF2 takes a field of 0.45 +- 0.40 G for Earth's
 // when it has no World Magnetic Model value (mag_control.cpp), rejecting the magnetometer
 // outside it. A calibration beyond either is a unit mistake (the field 100 x off) or a sensor
 // PX4 will not use: refused rather than written.
@@ -721,6 +743,9 @@ constexpr double kPx4FieldMinGauss = 0.05;
 constexpr double kPx4FieldMaxGauss = 0.85;
 
 void check_px4_limits(const Eigen::Vector3d& off, double radius_gauss) {
+  if (!(radius_gauss >= kPx4FieldMinGauss && radius_gauss <= kPx4FieldMaxGauss))
+    throw field_refused(ExportRefusal::px4_limits, radius_gauss, "G",
+                        "the 0.05..0.85 G PX4's EKF2 takes for Earth's field");
   const char* axis[] = {"X", "Y", "Z"};
   for (Eigen::Index i = 0; i < 3; ++i) {
     if (!(std::abs(off[i]) <= kPx4OffsetMaxGauss))
@@ -729,11 +754,6 @@ void check_px4_limits(const Eigen::Vector3d& off, double radius_gauss) {
                               " G is beyond the 1.3 G past which PX4 warns the "
                               "magnetometer saturates (MAG_MAX_OFFSET_LEN)");
   }
-  if (!(radius_gauss >= kPx4FieldMinGauss && radius_gauss <= kPx4FieldMaxGauss))
-    throw ExportRefused(ExportRefusal::px4_limits,
-                        "the field radius " + number_text(radius_gauss) +
-                            " G is outside the 0.05..0.85 G PX4's EKF2 takes for "
-                            "Earth's field: are the samples' units right?");
 }
 
 std::string param_line_px4(const char* name, double value) {

@@ -548,7 +548,11 @@ TEST(Px4Export, BreakingPx4sLimitsIsRefusedWithTheReason) {
   };
   const Eigen::Vector3d b_ut(-6.316, -20.961, -3.862);
   EXPECT_EQ(refusal(b_ut, 48.0, Units::microtesla), "exported");
-  EXPECT_NE(refusal(b_ut, 48.0, Units::gauss).find("beyond the 1.3 G"), std::string::npos);
+  // 1.5 G of hard iron in Earth's field: the offset itself.
+  EXPECT_NE(refusal(Eigen::Vector3d(0, 1.5, 0), 0.48, Units::gauss).find("beyond the 1.3 G"),
+            std::string::npos);
+  // uT taken as gauss breaks the offset too, but the field is what says why.
+  EXPECT_NE(refusal(b_ut, 48.0, Units::gauss).find("field radius 48.0 G"), std::string::npos);
   EXPECT_NE(refusal(b_ut * 0.01, 48.0, Units::gauss).find("field radius 48"), std::string::npos);
   EXPECT_NE(refusal(b_ut, 48.0, Units::milligauss).find("field radius 0.048"), std::string::npos);
 }
@@ -577,6 +581,60 @@ TEST(ArdupilotExport, BreakingArduPilotsLimitsIsRefusedWithTheReason) {
             std::string::npos);
   // A 10 uT field is 100 mG: below ArduPilot's 150.
   EXPECT_NE(refusal(symmetric_test_K() * 24, b, 10).find("field radius"), std::string::npos);
+}
+
+// fit_acceptable holds each COMPASS_OFS_ axis below 1800 mG, the pre-arm check
+// (AP_Arming::compass_checks) the vector's length: 105 uT on each axis is 1050 mG, whose
+// length 1818.65 mG ArduPilot will not arm with; 103 uT (1784 mG) it will.
+TEST(ArdupilotExport, AnOffsetWhoseLengthIsBeyondTheLimitIsRefusedAsThePreArmCheckDoes) {
+  const Eigen::Matrix3d K = symmetric_test_K() * 5;
+  const auto refusal = [&](const Eigen::Vector3d& bias, const ExportOptions& options) {
+    try {
+      render_export(result_json_for(K, bias, 48.0, Units::microtesla), ExportFormat::ardupilot,
+                    options);
+    } catch (const ExportRefused& refused) {
+      EXPECT_EQ(refused.code(), "ARDUPILOT_LIMITS");
+      return std::string(refused.what());
+    }
+    return std::string("exported");
+  };
+  ExportOptions external;
+  external.external = true;
+  external.orient = 38;  // the length is the same in every frame the file may be written in
+  for (const ExportOptions& options : {ExportOptions{}, external}) {
+    const std::string said = refusal(Eigen::Vector3d(105, 105, 105), options);
+    EXPECT_NE(said.find("|OFS| = 1818.65"), std::string::npos) << said;
+    EXPECT_NE(said.find("pre-arm"), std::string::npos) << said;
+    EXPECT_NE(said.find("\"Compass offsets too high\""), std::string::npos) << said;
+    EXPECT_EQ(refusal(Eigen::Vector3d(103, 103, 103), options), "exported");
+    EXPECT_EQ(refusal(Eigen::Vector3d(0, 179, 0), options), "exported");
+  }
+  // One axis beyond: fit_acceptable's own check, naming the axis. Written in orientation 38 the
+  // same hard iron is spread over three axes each below 1800 mG: the length still refuses it.
+  const std::string axis = refusal(Eigen::Vector3d(0, 0, 181), ExportOptions{});
+  EXPECT_NE(axis.find("COMPASS_OFS_Z = 1810.0 mG"), std::string::npos) << axis;
+  const std::string spread = refusal(Eigen::Vector3d(0, 0, 181), external);
+  EXPECT_NE(spread.find("|OFS| = 1810.0 mG"), std::string::npos) << spread;
+}
+
+// A wrong unit breaks the offsets too (counts taken as uT: a field of 5230 mG, offsets of
+// 4700 mG): the field is checked first, and both autopilots ask the same question.
+TEST(AutopilotExports, AFieldFarFromEarthsIsSaidBeforeTheOffsetsItScales) {
+  const Eigen::Vector3d b_counts(-63.16, -469.86, -38.62);  // HMC5883L counts, taken as uT
+  const json result = result_json_for(symmetric_test_K() / 10, b_counts, 523.0, Units::microtesla);
+  for (const auto& [format, says] : {std::pair{ExportFormat::ardupilot, "field radius 5230.0 mG"},
+                                     std::pair{ExportFormat::px4, "field radius 5.23 G"}}) {
+    try {
+      render_export(result, format);
+      ADD_FAILURE() << "exported as " << to_string(format);
+    } catch (const ExportRefused& refused) {
+      const std::string what = refused.what();
+      EXPECT_NE(what.find(says), std::string::npos) << what;
+      EXPECT_NE(what.find(": are the samples' units right?"), std::string::npos) << what;
+      EXPECT_EQ(what.find("OFS"), std::string::npos) << what;
+      EXPECT_EQ(what.find("OFF"), std::string::npos) << what;
+    }
+  }
 }
 
 TEST(ArdupilotExport, FieldScaledKIsNormalisedByTheTargetField) {
