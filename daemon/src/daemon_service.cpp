@@ -339,6 +339,7 @@ Reply DaemonService::verify(const json& body) {
 Reply export_reply(const json& result, const std::optional<std::string>& format,
                    const web::Service::ExportParams& params) {
   report::ExportOptions options;
+  options.caller = report::ExportCaller::daemon;  // a refusal's advice: magcald's options
   for (const auto& [name, value] : params) {
     try {
       if (!report::set_export_option(options, name, value))

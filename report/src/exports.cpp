@@ -489,14 +489,36 @@ struct PhysicalCalibration {
   double form_rotation_deg = 0;  // rotation an upper-triangular K carries (dropped here)
 };
 
-PhysicalCalibration physical(const StoredCalibration& cal, Unit target, const char* who) {
+// How a result gets a field unit, by who asked for its export. magcald cannot refit a session
+// stored in counts in uT (POST /fit: 409 UNITS_UNAVAILABLE), so its advice is a new session;
+// ascii lines carry no gain and stay in --input-units.
+struct UnitsAdviceRow {
+  ExportCaller caller;
+  const char* advice;
+};
+constexpr UnitsAdviceRow kUnitsAdvice[] = {
+    {ExportCaller::fit_command,
+     "fit samples in uT, gauss or mG (`magcal fit --units` names their unit; magcald converts "
+     "binary frames by their gain)"},
+    {ExportCaller::daemon,
+     "record a new session under magcald's `--units uT`, which converts binary frames by their "
+     "gain (ascii lines: `--input-units`, the unit they carry); a session stored in counts "
+     "cannot be refit in uT"},
+};
+
+const char* units_advice(ExportCaller caller) {
+  for (const UnitsAdviceRow& row : kUnitsAdvice)
+    if (row.caller == caller) return row.advice;
+  return kUnitsAdvice[0].advice;
+}
+
+PhysicalCalibration physical(const StoredCalibration& cal, Unit target, const char* who,
+                             ExportCaller caller) {
   const std::optional<double> factor = conversion_factor(cal.units, target);
   if (!factor || !is_physical(cal.units)) {
     throw ExportRefused(ExportRefusal::units_not_physical,
                         result_units_phrase(cal.units) + "; " + who + " needs a field in " +
-                            to_string(target) +
-                            ": fit samples in uT, gauss or mG (the daemon converts binary "
-                            "frames by their gain; `magcal fit --units`)");
+                            to_string(target) + ": " + units_advice(caller));
   }
   PhysicalCalibration out;
   const Eigen::Matrix3d k_sym = symmetric_soft_iron(cal.K);
@@ -671,7 +693,7 @@ std::string board_orientation(int orient, const char* parameter) {
 
 std::string render_ardupilot(const StoredCalibration& cal, const json& result,
                              const ExportOptions& options) {
-  const PhysicalCalibration p = physical(cal, Unit::milligauss, "ArduPilot");
+  const PhysicalCalibration p = physical(cal, Unit::milligauss, "ArduPilot", options.caller);
   const Driver driver = driver_for(options, result);
   const DriverFacts& f = facts(driver);
   // Datasheet axes -> the frame correct_field works in: the sensor frame, then COMPASS_ORIENT
@@ -762,7 +784,7 @@ std::string param_line_px4(const char* name, double value) {
 
 std::string render_px4(const StoredCalibration& cal, const json& result,
                        const ExportOptions& options) {
-  const PhysicalCalibration p = physical(cal, Unit::gauss, "PX4");
+  const PhysicalCalibration p = physical(cal, Unit::gauss, "PX4", options.caller);
   const Driver driver = driver_for(options, result);
   const DriverFacts& f = facts(driver);
   // PX4 rotates after correcting: the orientation changes no value (export_options_problem

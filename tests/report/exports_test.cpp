@@ -498,6 +498,34 @@ TEST(ArdupilotExport, RawCountsAreRefusedNotExportedWithAWarning) {
   }
 }
 
+// The advice names what the user who asked can change: `magcal fit --units` for the command,
+// magcald's --units and a new session for the daemon (a stored counts session cannot be refit
+// in uT); the rest of the message is the same.
+TEST(AutopilotExports, TheUnitsRefusalsAdviceFitsWhoAskedForTheExport) {
+  const json result = result_json_for(upper_test_K(), Eigen::Vector3d(-63.16, -209.61, -38.62),
+                                      230.0, Units::counts, fit::Form::upper);
+  const auto said = [&](ExportCaller caller) {
+    ExportOptions options;
+    options.caller = caller;
+    try {
+      render_export(result, ExportFormat::ardupilot, options);
+    } catch (const ExportRefused& refused) {
+      EXPECT_EQ(refused.code(), "UNITS_NOT_PHYSICAL");
+      return std::string(refused.what());
+    }
+    return std::string("exported");
+  };
+  const std::string command = said(ExportCaller::fit_command);
+  const std::string daemon = said(ExportCaller::daemon);
+  const std::string common = "the result is in counts; ArduPilot needs a field in mG: ";
+  EXPECT_EQ(command.rfind(common, 0), 0u) << command;
+  EXPECT_EQ(daemon.rfind(common, 0), 0u) << daemon;
+  EXPECT_NE(command.find("`magcal fit --units`"), std::string::npos) << command;
+  EXPECT_EQ(daemon.find("magcal fit"), std::string::npos) << daemon;
+  EXPECT_NE(daemon.find("new session under magcald's `--units uT`"), std::string::npos) << daemon;
+  EXPECT_NE(daemon.find("cannot be refit in uT"), std::string::npos) << daemon;
+}
+
 // The refusal table: every code parses back to its refusal, and only the units refusal is one
 // no new rotation can change (--until-pass stops on it at once).
 TEST(ExportRefusals, EachCodeParsesBackAndOnlyTheUnitsRefusalIgnoresTheSamples) {

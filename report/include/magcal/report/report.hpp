@@ -113,7 +113,16 @@ std::string driver_names();
 inline constexpr Driver kDefaultDriver = Driver::hmc5883l;
 
 // Where and how the sensor sits, as the autopilot is told (README.md, "Exports").
+// Who asks for an export, so a refusal's advice names what that user can change: the unit of
+// `magcal fit`'s samples is its --units (or the file's header); magcald stores a session in its
+// --units and cannot refit counts in a field unit.
+enum class ExportCaller {
+  fit_command,  // `magcal fit --format`
+  daemon,       // GET /result?format= (and `magcal run --export`, which prints its refusal)
+};
+
 struct ExportOptions {
+  ExportCaller caller = ExportCaller::fit_command;
   std::optional<Driver> driver;  // default: the result's "chip", else kDefaultDriver
   bool external = false;         // COMPASS_EXTERNAL / an external PX4 bus
   // The autopilot's rotation enum value (ArduPilot's AP_Math/rotations.h, PX4's
