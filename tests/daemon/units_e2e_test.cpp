@@ -177,8 +177,65 @@ TEST(DaemonUnits, CountsOnRequestAndThenNoAutopilotExport) {
   const auto refused = daemon->get("/result?format=ardupilot");
   EXPECT_EQ(refused.status, 422) << refused.body;
   EXPECT_EQ(refused.json()["error"]["code"], "UNITS_NOT_PHYSICAL");
+  // The daemon's advice: its own option and a new session (this one cannot be refit in uT),
+  // not `magcal fit --units`.
+  const std::string advice = refused.json()["error"]["message"];
+  EXPECT_NE(advice.find("record a new session under magcald's `--units uT`"), std::string::npos)
+      << advice;
+  EXPECT_NE(advice.find("cannot be refit in uT"), std::string::npos) << advice;
+  EXPECT_EQ(advice.find("magcal fit"), std::string::npos) << advice;
+  EXPECT_EQ(daemon->post("/fit", R"({"units": "uT"})").json()["error"]["code"],
+            "UNITS_UNAVAILABLE");
   EXPECT_EQ(daemon->get("/samples").body.rfind("# chip: hmc5883l\nx_counts,y_counts,z_counts\n", 0),
             0u);
+}
+
+// A session stored in uT, on a sphere of `radius_ut` around `center_ut`, fitted by a daemon
+// over it: GET /result?format=`format`'s reply.
+HttpResult export_of_stored_sphere(const Eigen::Vector3d& center_ut, double radius_ut,
+                                   const std::string& format) {
+  TempDir state("magcald-export-limits");
+  const std::string id = "20261223-120000-1";
+  std::string csv = "x_uT,y_uT,z_uT\n";
+  const double golden_angle = 3.14159265358979323846 * (3.0 - std::sqrt(5.0));
+  for (int i = 0; i < 400; ++i) {
+    const double z = 1.0 - 2.0 * (i + 0.5) / 400;
+    const double r = std::sqrt(1.0 - z * z) * radius_ut * (1 + 0.002 * std::sin(7.0 * i));
+    csv += std::to_string(center_ut[0] + r * std::cos(golden_angle * i)) + "," +
+           std::to_string(center_ut[1] + r * std::sin(golden_angle * i)) + "," +
+           std::to_string(center_ut[2] + z * radius_ut) + "\n";
+  }
+  std::filesystem::create_directories(state.path() / "sessions" / id);
+  write_text(state.path() / "sessions" / id / "samples.csv", csv);
+  auto daemon = daemon_on("sim", {"--units", "uT"}, state.path());
+  const auto fitted = daemon->post("/fit");
+  EXPECT_EQ(fitted.status, 200) << fitted.body;
+  return daemon->get("/result?format=" + format);
+}
+
+// ArduPilot refuses to arm with an offset vector longer than COMPASS_OFFS_MAX (1800 mG), each
+// axis below it or not: 105 uT of hard iron on each axis is 1050 mG an axis, 1818.7 mG long.
+// PX4 checks each axis (1.05 G, below its 1.3 G) and takes it.
+TEST(DaemonUnits, AnArduPilotOffsetTooLongForThePreArmCheckIsA422) {
+  const Eigen::Vector3d center(105, 105, 105);
+  const auto refused = export_of_stored_sphere(center, 48, "ardupilot");
+  EXPECT_EQ(refused.status, 422) << refused.body;
+  EXPECT_EQ(refused.json()["error"]["code"], "ARDUPILOT_LIMITS") << refused.body;
+  EXPECT_NE(refused.body.find("the offset's length |OFS| = 1818."), std::string::npos)
+      << refused.body;
+  EXPECT_NE(refused.body.find("Compass offsets too high"), std::string::npos) << refused.body;
+  EXPECT_EQ(export_of_stored_sphere(center, 48, "px4").status, 200);
+}
+
+// Ascii counts stored as uT (a wrong --input-units): a field of 523 "uT", ten times Earth's. The
+// 422 says the field and asks about the units, not about the offsets the same mistake scales.
+TEST(DaemonUnits, AFieldTenTimesEarthsIsSaidAsAUnitsQuestion) {
+  const auto refused = export_of_stored_sphere(Eigen::Vector3d(-63, -470, -39), 523, "ardupilot");
+  EXPECT_EQ(refused.status, 422) << refused.body;
+  EXPECT_EQ(refused.json()["error"]["code"], "ARDUPILOT_LIMITS") << refused.body;
+  const std::string message = refused.json()["error"]["message"];
+  EXPECT_EQ(message.rfind("the field radius 52", 0), 0u) << message;
+  EXPECT_NE(message.find(": are the samples' units right?"), std::string::npos) << message;
 }
 
 // A session whose stored samples are finite but huge (a damaged or hand-made samples.csv): a fit

@@ -1383,6 +1383,71 @@ TEST_F(FitCommand, EveryExportFormatIsPrinted) {
   EXPECT_EQ(run({"--format", "px4", "--orient", "48", kBazhin}).exit_status, 2);
 }
 
+// Samples on a sphere of `radius` around `center` (a Fibonacci lattice, a little deterministic
+// noise so the fit has some to estimate), one "x y z" line each after `header`.
+std::string sphere_lines(const std::string& header, const Eigen::Vector3d& center, double radius) {
+  std::string out = header;
+  const double golden_angle = std::numbers::pi * (3.0 - std::sqrt(5.0));
+  constexpr int kCount = 600;
+  for (int i = 0; i < kCount; ++i) {
+    const double z = 1.0 - 2.0 * (i + 0.5) / kCount;
+    const double r = std::sqrt(1.0 - z * z);
+    const Eigen::Vector3d u(r * std::cos(golden_angle * i), r * std::sin(golden_angle * i), z);
+    const Eigen::Vector3d m = center + u * radius * (1 + 0.002 * std::sin(7.0 * i));
+    char line[96];
+    std::snprintf(line, sizeof line, "%.4f %.4f %.4f\n", m[0], m[1], m[2]);
+    out += line;
+  }
+  return out;
+}
+
+// ArduPilot's pre-arm check takes the offset vector's length: 105 uT of hard iron on each axis
+// is 1050 mG a COMPASS_OFS_ axis, below 1800, but 1818.7 mG long, and ArduPilot will not arm.
+TEST_F(FitCommand, AnArduPilotOffsetTooLongForThePreArmCheckIsRefused) {
+  const fs::path big = write_file(
+      "big_uT.csv", sphere_lines("x_uT y_uT z_uT\n", Eigen::Vector3d(105, 105, 105), 48));
+  const RunResult refused = run({"--format", "ardupilot", big.string()});
+  EXPECT_EQ(refused.exit_status, 1) << refused.err;
+  EXPECT_TRUE(refused.out.empty()) << refused.out;
+  EXPECT_NE(
+      refused.err.find("export refused (ARDUPILOT_LIMITS): the offset's length |OFS| = 1818."),
+      std::string::npos)
+      << refused.err;
+  EXPECT_NE(refused.err.find("pre-arm check refuses to arm (\"Compass offsets too high\""),
+            std::string::npos)
+      << refused.err;
+  // 103 uT on each axis is 1784 mG long: written (OFS_X = +1030 mG: ArduPilot adds -x).
+  const fs::path fits = write_file(
+      "fits_uT.csv", sphere_lines("x_uT y_uT z_uT\n", Eigen::Vector3d(103, 103, 103), 48));
+  const RunResult written = run({"--format", "ardupilot", fits.string()});
+  EXPECT_EQ(written.exit_status, 0) << written.err;
+  EXPECT_NE(written.out.find("COMPASS_OFS_X,10"), std::string::npos) << written.out;
+}
+
+// HMC5883L counts fitted as uT: a field of 5230 mG, ten times Earth's, whose offsets break the
+// limits too. Both exports say the field and ask about the units; the same counts fitted as
+// counts are refused with `magcal fit`'s own option as the advice.
+TEST_F(FitCommand, CountsTakenAsMicroteslaAreSaidAsAFieldFarFromEarths) {
+  const fs::path counts =
+      write_file("cnt_noh.txt", sphere_lines("", Eigen::Vector3d(-63, -470, -39), 523));
+  for (const auto& [format, says] :
+       {std::pair{"ardupilot", "(ARDUPILOT_LIMITS): the field radius 52"},
+        std::pair{"px4", "(PX4_LIMITS): the field radius 5.2"}}) {
+    const RunResult r = run({"--units", "uT", "--format", format, counts.string()});
+    EXPECT_EQ(r.exit_status, 1) << r.err;
+    EXPECT_NE(r.err.find(says), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find(": are the samples' units right?\n"), std::string::npos) << r.err;
+    EXPECT_EQ(r.err.find("COMPASS_OFS_"), std::string::npos) << r.err;
+  }
+  const RunResult as_counts = run({"--units", "counts", "--format", "ardupilot", counts.string()});
+  EXPECT_EQ(as_counts.exit_status, 1) << as_counts.err;
+  EXPECT_NE(as_counts.err.find("(UNITS_NOT_PHYSICAL): the result is in counts; ArduPilot needs a "
+                               "field in mG: fit samples in uT, gauss or mG (`magcal fit --units`"),
+            std::string::npos)
+      << as_counts.err;
+  EXPECT_EQ(as_counts.err.find("new session"), std::string::npos) << as_counts.err;
+}
+
 // --driver, --external and --orient set an autopilot's frame: with an output in the datasheet's
 // axes (json, the default, or c) they would be dropped as if taken, so they are a usage error
 // naming the option and the formats that take it, as magcald's 400 for ?driver= without one.

@@ -1315,6 +1315,10 @@ TEST_F(Rig, MagcalRunSaysWhyTheDaemonRefusedTheExport) {
                      dir_.path());
   EXPECT_EQ(r.exit_code, 1) << r.err;
   EXPECT_NE(r.err.find("export refused (UNITS_NOT_PHYSICAL: "), std::string::npos) << r.err;
+  // The daemon's advice, which is this user's too: magcald's option, not `magcal fit`'s.
+  EXPECT_NE(r.err.find("record a new session under magcald's `--units uT`"), std::string::npos)
+      << r.err;
+  EXPECT_EQ(r.err.find("magcal fit --units"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find(exported.string() + " not written (the export was refused)"),
             std::string::npos)
       << r.err;
