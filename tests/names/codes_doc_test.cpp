@@ -124,8 +124,11 @@ TEST(ResultDoc, ReadmesResultTableNamesEveryFieldOfAResult) {
   magcal::report::ResultContext context;
   context.chip = "hmc5883l";
   context.chip_source = magcal::ChipSource::device;
+  // What a fit with a prior that no longer fits adds.
+  magcal::fit::FitResult result = *outcome.result;
+  result.prior_remedy = magcal::fit::PriorRemedy::fit_without_prior;
   std::set<std::string> fields;
-  leaf_paths(magcal::report::result_to_json(*outcome.result, context), "", fields);
+  leaf_paths(magcal::report::result_to_json(result, context), "", fields);
   const std::set<std::string> documented = result_table_fields(read_doc(MAGCAL_README));
   for (const std::string& field : fields) {
     const std::string group = field.substr(0, field.find('.')) + ".*";
