@@ -802,16 +802,21 @@ std::string bridge_in_status(const DaemonProcess& daemon) {
   return text;
 }
 
+// Waits until /status names the bridge's HMC5883L at its default range; says what it holds
+// instead when it does not.
+testing::AssertionResult bridge_has_hmc5883l(DaemonProcess& daemon) {
+  const auto named = [&] { return bridge_in_status(daemon) == "hmc5883l | hmc5883l 1 1090.0"; };
+  if (wait_until(named, 20s)) return testing::AssertionSuccess();
+  return testing::AssertionFailure() << bridge_in_status(daemon) << "\n" << daemon.log_text();
+}
+
 // An HMC5883L pulled from a live bridge and a QMC5883L plugged in, USB connected all along: the
 // identify answer of the HMC5883L goes with its sensor, /status names the QMC5883L at its own
 // range with no GET /device asked, and the log calls it a chip change, not a gain change.
 TEST(DeviceApi, ASensorSwappedOnALiveBridgeIsNamedInStatusWithItsOwnRange) {
   BridgeWithPluggableSensor bridge;
   auto daemon = start_daemon({"--device", bridge.slave_path(), "--format", "binary"});
-  ASSERT_TRUE(
-      wait_until([&] { return bridge_in_status(*daemon) == "hmc5883l | hmc5883l 1 1090.0"; }, 20s))
-      << bridge_in_status(*daemon) << "\n"
-      << daemon->log_text();
+  ASSERT_TRUE(bridge_has_hmc5883l(*daemon));
 
   bridge.set_sensor(false);
   ASSERT_TRUE(wait_until([&] { return sensor_state(*daemon) == "none"; }, 20s))
@@ -850,10 +855,7 @@ std::size_t occurrences(const std::string& text, const std::string& part) {
 TEST(DeviceApi, ASensorSwappedOnALiveBridgeStartsTheGainChangesAnew) {
   BridgeWithPluggableSensor bridge;
   auto daemon = start_daemon({"--device", bridge.slave_path(), "--format", "binary"});
-  ASSERT_TRUE(
-      wait_until([&] { return bridge_in_status(*daemon) == "hmc5883l | hmc5883l 1 1090.0"; }, 20s))
-      << bridge_in_status(*daemon) << "\n"
-      << daemon->log_text();
+  ASSERT_TRUE(bridge_has_hmc5883l(*daemon));
   const auto gain_changes = [&] {
     const auto device = daemon->get("/device");
     return device.status == 200 ? device.json()["gain_changes"] : json(device.body);
