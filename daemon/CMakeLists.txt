@@ -22,6 +22,7 @@ add_library(magcald_core STATIC
   src/device_routes.cpp
   src/results_route.cpp
   src/fit_inputs.cpp
+  src/counts_gain.cpp
   src/device_identity.cpp
   src/result_hook.cpp
   src/live_fit.cpp)

@@ -207,7 +207,8 @@ Reply DaemonService::fit_snapshot(const report::FitRequest& request, fit::FitOpt
     return *error;
   std::optional<report::StoredPrior> prior;
   std::string prior_session;
-  if (auto error = request_prior(request.prior, options.units, prior, prior_session)) return *error;
+  if (auto error = request_prior(request.prior, options.units, snapshot, prior, prior_session))
+    return *error;
   if (auto refused =
           convert_samples(snapshot.samples, stored_units, options.units, snapshot.session_id))
     return *refused;
@@ -231,6 +232,9 @@ Reply DaemonService::fit_snapshot(const report::FitRequest& request, fit::FitOpt
     result["acceptance"] = report::evaluate_acceptance(result, limits);
     ++(result["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
   }
+  // K and b in counts are a field only at the gain they were fitted at (counts_gain.hpp).
+  if (options.units == Unit::counts)
+    result["gain_code"] = snapshot.gain_code ? json(*snapshot.gain_code) : json(nullptr);
   if (prior) result["prior"] = {{"session_id", prior_session}};
   add_session_identity(result, snapshot.session_id);
   const std::uint64_t seq =
@@ -319,6 +323,7 @@ Reply DaemonService::verify(const json& body) {
       return samples_unavailable(snapshot->session_id, *snapshot->unavailable);
   }
   if (auto error = match_units(stored, *snapshot)) return *error;
+  if (auto error = match_gain(stored, *snapshot)) return *error;
   const fit::VerificationOutcome outcome = fit::verify_calibration(
       snapshot->samples, calibration.K, calibration.b, calibration.target_field);
   if (!outcome.ok()) return json_reply(422, report::verification_refusal_to_json(*outcome.refusal));

@@ -98,9 +98,11 @@ class DaemonService final : public web::Service {
   std::variant<StoredResult, web::Reply> stored_result(const std::string& source,
                                                        const char* none_yet);
   // The prior a /fit body names (report::FitRequest::prior, a session id or "latest"; none when
-  // nullopt): 404 for no such result, 422 for a result that is no prior for a fit in `units`
+  // nullopt): 404 for no such result, 422 for a result that is no prior for a fit of
+  // `snapshot` in `units`: PRIOR_UNITS, or PRIOR_GAIN for counts of another gain
   // (fit_inputs.cpp).
   std::optional<web::Reply> request_prior(const std::optional<std::string>& source, Unit units,
+                                          const FitSnapshot& snapshot,
                                           std::optional<report::StoredPrior>& prior,
                                           std::string& source_session);
   // Converts a session's samples to the unit of the calibration to apply (`result`'s "units");
@@ -133,6 +135,10 @@ class DaemonService final : public web::Service {
 // calibration the target would refuse 422 with the reason.
 web::Reply export_reply(const nlohmann::json& result, const std::optional<std::string>& format,
                         const web::Service::ExportParams& params = {});
+
+// 422 GAIN_MISMATCH when `result`, a calibration in counts, was fitted at another gain than
+// `snapshot`'s counts were taken at (counts_gain.hpp); nullopt when either gain is unknown.
+std::optional<web::Reply> match_gain(const nlohmann::json& result, const FitSnapshot& snapshot);
 
 // Takes session `session_id`'s samples from unit `from` to `to` (fit_inputs.cpp). 422
 // UNITS_MISMATCH when no factor relates the two (counts and a physical unit), 422

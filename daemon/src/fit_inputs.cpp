@@ -1,6 +1,7 @@
 // What a fit or a verification takes from the store besides the samples: the prior a request
 // names, and the identity of the session (which unit, which bridge) written into its result.
 #include "api_errors.hpp"
+#include "counts_gain.hpp"
 #include "daemon_service.hpp"
 #include "device_identity.hpp"
 #include "magcal/report/report.hpp"
@@ -30,8 +31,20 @@ std::variant<DaemonService::StoredResult, Reply> DaemonService::stored_result(
   return StoredResult{std::move(*stored), std::move(session_id)};
 }
 
+namespace {
+
+// How to collect counts a calibration of `calibration`'s gain applies to.
+std::string same_gain_advice(const CountsGain& calibration) {
+  const std::string code = std::to_string(calibration.gain_code);
+  return "set the bridge back to gain code " + code + " (POST /device/config {\"range\": " + code +
+         "}) and collect a new session, or collect in uT (--units uT converts each frame by its "
+         "own gain)";
+}
+
+}  // namespace
+
 std::optional<Reply> DaemonService::request_prior(const std::optional<std::string>& source,
-                                                  Unit units,
+                                                  Unit units, const FitSnapshot& snapshot,
                                                   std::optional<report::StoredPrior>& prior,
                                                   std::string& source_session) {
   if (!source) return std::nullopt;
@@ -50,7 +63,26 @@ std::optional<Reply> DaemonService::request_prior(const std::optional<std::strin
                        std::string("the prior was fitted in ") + to_string(prior->units) +
                            " and this fit is in " + to_string(units) + " (ask for \"units\": \"" +
                            to_string(prior->units) + "\")");
+  const auto prior_gain = result_counts_gain(std::get<StoredResult>(stored).result);
+  if (const auto why = counts_gain_mismatch(
+          prior_gain, counts_gain(to_string(units), snapshot.chip, snapshot.gain_code),
+          "the samples of session " + snapshot.session_id))
+    return error_reply(422, report::to_string(report::InputRefusal::prior_gain),
+                       "the prior (session " + source_session + "'s fit) was " + *why +
+                           "; fit them without \"prior\", or " + same_gain_advice(*prior_gain));
   return std::nullopt;
+}
+
+std::optional<Reply> match_gain(const json& result, const FitSnapshot& snapshot) {
+  const auto calibration = result_counts_gain(result);
+  const auto why = counts_gain_mismatch(
+      calibration, counts_gain(snapshot.units, snapshot.chip, snapshot.gain_code),
+      "the samples of session " + snapshot.session_id);
+  if (!why) return std::nullopt;
+  return error_reply(
+      422, report::to_string(report::InputRefusal::gain_mismatch),
+      "the calibration was " + *why + "; verify them with a calibration fitted at gain code " +
+          std::to_string(*snapshot.gain_code) + ", or " + same_gain_advice(*calibration));
 }
 
 std::optional<Reply> DaemonService::match_units(const json& result, FitSnapshot& snapshot) const {

@@ -433,8 +433,8 @@ std::optional<FitSnapshot> SessionStore::copy_samples(std::size_t from, std::siz
     std::lock_guard lock(mutex_);
     const Stored* s = current_locked();
     if (s == nullptr) return std::nullopt;
-    snapshot =
-        FitSnapshot{s->id, {}, s->chip, s->units, chip_source_of(*s), s->samples_unavailable};
+    snapshot = FitSnapshot{
+        s->id, {}, s->chip, s->units, chip_source_of(*s), s->samples_unavailable, s->gain_code};
     view = s->samples.view(from, to);  // chunk pointers only: the copy is made unlocked
   }
   snapshot.samples = view.copy();
@@ -510,7 +510,8 @@ std::variant<FitSnapshot, std::string> SessionStore::session_samples(const std::
     std::lock_guard lock(mutex_);
     const Stored* s = find_locked(id);
     if (s == nullptr) return "no session '" + id + "'";
-    snapshot = FitSnapshot{id, {}, s->chip, s->units, chip_source_of(*s), std::nullopt};
+    snapshot =
+        FitSnapshot{id, {}, s->chip, s->units, chip_source_of(*s), std::nullopt, s->gain_code};
     if (s == current_locked() && !s->samples_unavailable) {
       snapshot.samples = s->samples.view(0, SIZE_MAX).copy();
       return snapshot;

@@ -64,6 +64,7 @@ struct FitSnapshot {
   ChipSource chip_source = ChipSource::unrecorded;  // who named `chip` (magcal/chip_source.hpp)
   // Why `samples` is not the session's (Session::samples_unavailable): refuse, 409.
   std::optional<std::string> unavailable;
+  std::optional<std::uint8_t> gain_code;  // the session's (Session::gain_code)
 
   // The unit `samples` are in: the recorded one (a restart under another --units keeps it), or
   // `device`, the device's, for a session older than that record.

@@ -133,7 +133,9 @@ struct InputRefusalRow {
 constexpr InputRefusalRow kInputRefusals[] = {
     {InputRefusal::bad_prior, "BAD_PRIOR", false},
     {InputRefusal::prior_units, "PRIOR_UNITS", false},
+    {InputRefusal::prior_gain, "PRIOR_GAIN", false},
     {InputRefusal::units_mismatch, "UNITS_MISMATCH", false},
+    {InputRefusal::gain_mismatch, "GAIN_MISMATCH", false},
     {InputRefusal::samples_out_of_range, "SAMPLES_OUT_OF_RANGE", true},
     {InputRefusal::bad_calibration, "BAD_CALIBRATION", false},
 };

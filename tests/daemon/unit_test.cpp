@@ -33,6 +33,7 @@
 #include <boost/asio/post.hpp>
 
 #include "api_errors.hpp"
+#include "counts_gain.hpp"
 #include "daemon_service.hpp"
 #include "device_reader.hpp"
 #include "device_routes.hpp"
@@ -1548,6 +1549,61 @@ TEST(SessionStore, InCountsFramesAtAnotherGainStopTheSessionUnmixed) {
   EXPECT_EQ(session["state"], "collecting") << "uT samples of two gains are one field's";
   EXPECT_EQ(session["samples"], 120);
   EXPECT_TRUE(session["gain_code"].is_null()) << "of no one gain: " << session.dump();
+}
+
+// A calibration in counts applies to counts of its own sensitivity only: two gains of one chip
+// are refused with both named and the field's factor, one gain (or a chip's two codes of one
+// sensitivity, which no chip has) is not, and a gain not known on either side says nothing.
+TEST(CountsGain, OnlyCountsOfKnownDifferentGainsAreAMismatch) {
+  using magcal::daemon::counts_gain;
+  using magcal::daemon::counts_gain_mismatch;
+  using magcal::daemon::result_counts_gain;
+  const auto gain1 = counts_gain("counts", "hmc5883l", 1);
+  const auto gain5 = counts_gain("counts", "hmc5883l", 5);
+  ASSERT_TRUE(gain1 && gain5);
+  const auto why = counts_gain_mismatch(gain1, gain5, "the samples of session S");
+  ASSERT_TRUE(why);
+  EXPECT_EQ(*why,
+            "fitted in counts at gain code 1 of the hmc5883l (±1.3 Ga, 1090 LSB/G) and the "
+            "samples of session S are at gain code 5 (±4.7 Ga, 390 LSB/G): a count is a field "
+            "only at its gain, and the same field reads 0.358 times the counts at the samples' "
+            "gain");
+  // Gains 1 and 2 are 1.33 times apart: under the 2x a field check catches.
+  EXPECT_TRUE(counts_gain_mismatch(gain1, counts_gain("counts", "hmc5883l", 2), "x"));
+  EXPECT_FALSE(counts_gain_mismatch(gain5, gain5, "x"));
+  EXPECT_FALSE(counts_gain_mismatch(gain1, std::nullopt, "x"));
+  EXPECT_FALSE(counts_gain_mismatch(std::nullopt, gain5, "x"));
+  // Another chip is named beside its gain.
+  const auto qmc = counts_gain("counts", "qmc5883l", 0);
+  ASSERT_TRUE(qmc);
+  EXPECT_NE(counts_gain_mismatch(gain1, qmc, "x")
+                ->find("x are at gain code 0 of the qmc5883l "
+                       "(±2 Ga, 12000 LSB/G)"),
+            std::string::npos);
+
+  // No gain: a physical unit (each frame converted by its own), no gain code, no chip, a code
+  // the chip has not.
+  EXPECT_FALSE(counts_gain("uT", "hmc5883l", 1));
+  EXPECT_FALSE(counts_gain("counts", "hmc5883l", std::nullopt));
+  EXPECT_FALSE(counts_gain("counts", "", 1));
+  EXPECT_FALSE(counts_gain("counts", "qmc5883l", 2));
+  EXPECT_FALSE(counts_gain("counts", "hmc5883l", 8));
+
+  // A result names its gain by "units", "chip" and "gain_code"; one stored before fits recorded
+  // it, or with a null gain (a session of no one gain), has none.
+  nlohmann::json result = {{"units", "counts"}, {"chip", "hmc5883l"}, {"gain_code", 5}};
+  ASSERT_TRUE(result_counts_gain(result));
+  EXPECT_EQ(result_counts_gain(result)->gain_code, 5);
+  result["gain_code"] = nullptr;
+  EXPECT_FALSE(result_counts_gain(result));
+  result.erase("gain_code");
+  EXPECT_FALSE(result_counts_gain(result));
+  for (const nlohmann::json& code :
+       {nlohmann::json(-1), nlohmann::json(300), nlohmann::json("5"), nlohmann::json(1.5)}) {
+    result["gain_code"] = code;
+    EXPECT_FALSE(result_counts_gain(result)) << code;
+  }
+  EXPECT_FALSE(result_counts_gain({{"units", "uT"}, {"chip", "hmc5883l"}, {"gain_code", 5}}));
 }
 
 // Once a fit's coverage is the session's, the session shows that figure as it is — later

@@ -1342,3 +1342,142 @@ TEST(DaemonUnits, InMicroteslaAGainChangeKeepsTheSessionCollecting) {
             std::string::npos)
       << daemon->log_text();
 }
+
+namespace {
+
+// A session of 500 frames at `gain_code`, stopped; its id.
+std::string collect_at_gain(DaemonProcess& daemon, PtyPair& pty, std::uint8_t gain_code,
+                            std::uint64_t seed) {
+  const auto started = daemon.post("/start");
+  EXPECT_EQ(started.status, 201) << started.body;
+  pty.write(frames(gain_code, 500, seed));
+  EXPECT_TRUE(wait_until([&] { return session_samples(daemon) == 500; }, 20s)) << daemon.log_text();
+  EXPECT_EQ(daemon.post("/stop").status, 200);
+  return started.json().value("id", std::string());
+}
+
+}  // namespace
+
+// A calibration in counts holds K and b in counts of its gain: a prior or a verification of it
+// on counts of another gain is refused with both gains named and what to do, also when the two
+// are only 1.33 times apart (gain codes 1 and 2: 1090 and 820 LSB/G), which no field check
+// catches; on counts of its own gain it is taken as before.
+TEST(DaemonUnits, InCountsACalibrationOfAnotherGainIsRefusedAsAPriorAndForAVerification) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path(), {"--units", "counts"});
+  const std::string at_gain1 = collect_at_gain(*daemon, pty, 1, 41);
+  const auto fitted = daemon->post("/fit", R"({"model": "full"})");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  EXPECT_EQ(fitted.json()["units"], "counts");
+  EXPECT_EQ(fitted.json()["gain_code"], 1) << "the gain it was fitted at";
+  EXPECT_EQ(daemon->get("/result").json()["gain_code"], 1) << "stored with it";
+
+  const std::string at_gain2 = collect_at_gain(*daemon, pty, 2, 42);
+  ASSERT_EQ(daemon->get("/sessions/" + at_gain2).json()["gain_code"], 2);
+  const std::string named =
+      "fitted in counts at gain code 1 of the hmc5883l (±1.3 Ga, 1090 "
+      "LSB/G) and the samples of session " +
+      at_gain2 + " are at gain code 2 (±1.9 Ga, 820 LSB/G)";
+  const std::string back =
+      "set the bridge back to gain code 1 (POST /device/config "
+      "{\"range\": 1}) and collect a new session";
+  const auto prior = daemon->post("/fit", R"({"prior": ")" + at_gain1 + R"("})");
+  ASSERT_EQ(prior.status, 422) << prior.body;
+  EXPECT_EQ(prior.json()["error"]["code"], "PRIOR_GAIN");
+  const std::string prior_message = prior.json()["error"]["message"];
+  EXPECT_NE(prior_message.find("the prior (session " + at_gain1 + "'s fit) was " + named),
+            std::string::npos)
+      << prior_message;
+  EXPECT_NE(prior_message.find("reads 0.752 times the counts"), std::string::npos) << prior_message;
+  EXPECT_NE(prior_message.find("fit them without \"prior\", or " + back), std::string::npos)
+      << prior_message;
+  // "latest" names the same fit: the newest session has none of its own.
+  EXPECT_EQ(daemon->post("/fit", R"({"prior": "latest"})").json()["error"]["code"], "PRIOR_GAIN");
+  EXPECT_EQ(daemon->get("/result").status, 404) << "a refused fit stores nothing";
+
+  const auto verified = daemon->post("/verify", R"({"calibration": ")" + at_gain1 + R"("})");
+  ASSERT_EQ(verified.status, 422) << verified.body;
+  EXPECT_EQ(verified.json()["error"]["code"], "GAIN_MISMATCH");
+  const std::string verify_message = verified.json()["error"]["message"];
+  EXPECT_NE(verify_message.find("the calibration was " + named), std::string::npos)
+      << verify_message;
+  EXPECT_NE(verify_message.find("verify them with a calibration fitted at gain code 2, or " + back),
+            std::string::npos)
+      << verify_message;
+  // magcal verify --daemon says the daemon's refusal, exit 1 as for its other refusals.
+  const std::string url = "http://127.0.0.1:" + std::to_string(daemon->port());
+  const TempDir scratch("magcal-counts-gain-verify");
+  const auto remote =
+      run({MAGCAL_PATH, "verify", "--daemon", url, "--calibration", at_gain1}, scratch.path());
+  EXPECT_EQ(remote.exit_code, 1) << remote.err;
+  EXPECT_NE(remote.err.find("cannot verify: GAIN_MISMATCH: the calibration was " + named),
+            std::string::npos)
+      << remote.err;
+  EXPECT_EQ(daemon->get("/results").json()["results"].size(), 1u) << "the fit only";
+
+  // Its own gain's counts take it, as a prior and to verify, also an older session of it.
+  const std::string again = collect_at_gain(*daemon, pty, 1, 43);
+  const auto refit = daemon->post("/fit", R"({"prior": ")" + at_gain1 + R"("})");
+  ASSERT_EQ(refit.status, 200) << refit.body;
+  EXPECT_EQ(refit.json()["prior"]["session_id"], at_gain1);
+  EXPECT_EQ(refit.json()["gain_code"], 1);
+  EXPECT_EQ(refit.json()["quality"]["verdict"], "good") << refit.json()["quality"].dump();
+  EXPECT_EQ(daemon->post("/verify", R"({"calibration": ")" + at_gain1 + R"("})").status, 200);
+  const auto older = daemon->post(
+      "/verify", R"({"calibration": ")" + at_gain1 + R"(", "session": ")" + at_gain2 + R"("})");
+  EXPECT_EQ(older.json()["error"]["code"], "GAIN_MISMATCH") << older.body;
+  EXPECT_EQ(daemon
+                ->post("/verify",
+                       R"({"calibration": ")" + again + R"(", "session": ")" + at_gain1 + R"("})")
+                .status,
+            200);
+}
+
+// A fit stored without a gain (by a magcald that did not record it) names none: a prior of it
+// on counts of any gain is taken as before, nothing new said.
+TEST(DaemonUnits, ACountsFitOfNoKnownGainIsTakenAsAPriorAtAnyGain) {
+  PtyPair pty;
+  TempDir state("magcal-counts-gain-unknown");
+  auto daemon = daemon_on(pty.slave_path(), {"--units", "counts"}, state.path());
+  const std::string at_gain1 = collect_at_gain(*daemon, pty, 1, 51);
+  ASSERT_EQ(daemon->post("/fit", R"({"model": "full"})").status, 200);
+  daemon->send_signal(SIGTERM);
+  ASSERT_TRUE(daemon->wait_exit(10s)) << daemon->log_text();
+  const auto file = state.path() / "sessions" / at_gain1 / "result.json";
+  json stored = json::parse(read_text(file));
+  ASSERT_EQ(stored["result"].value("gain_code", json()), 1) << stored.dump();
+  stored["result"].erase("gain_code");
+  write_text(file, stored.dump(2) + "\n");
+  daemon = daemon_on(pty.slave_path(), {"--units", "counts"}, state.path());
+
+  const std::string at_gain2 = collect_at_gain(*daemon, pty, 2, 52);
+  const auto prior = daemon->post("/fit", R"({"prior": ")" + at_gain1 + R"("})");
+  ASSERT_EQ(prior.status, 200) << prior.body;
+  EXPECT_EQ(prior.json()["gain_code"], 2) << "this fit's own gain";
+  EXPECT_EQ(prior.body.find("gain code"), std::string::npos) << prior.body;
+  EXPECT_EQ(daemon->post("/verify", R"({"calibration": ")" + at_gain1 + R"("})").status, 200);
+}
+
+// In uT each frame is converted by its own gain: a prior fitted at one gain applies to samples
+// taken at another (1090 and 820 LSB/G: the simulator's noise is counts', so 1.33 times the
+// prior's in uT, under the prior's noise test's 1.5), and a physical unit's result names no gain.
+TEST(DaemonUnits, InMicroteslaAPriorOfAnotherGainIsTaken) {
+  PtyPair pty;
+  auto daemon = daemon_on(pty.slave_path());
+  const std::string at_gain1 = collect_at_gain(*daemon, pty, 1, 61);
+  const auto fitted = daemon->post("/fit", R"({"model": "full"})");
+  ASSERT_EQ(fitted.status, 200) << fitted.body;
+  EXPECT_FALSE(fitted.json().contains("gain_code")) << fitted.body;
+  const std::string at_gain2 = collect_at_gain(*daemon, pty, 2, 62);
+  ASSERT_EQ(daemon->get("/sessions/" + at_gain2).json()["gain_code"], 2);
+  const auto prior = daemon->post("/fit", R"({"prior": ")" + at_gain1 + R"("})");
+  ASSERT_EQ(prior.status, 200) << prior.body;
+  EXPECT_EQ(prior.json()["units"], "uT");
+  EXPECT_EQ(prior.json()["quality"]["verdict"], "good") << prior.json()["quality"].dump();
+  const auto truth = truth_ut();
+  EXPECT_NEAR(prior.json()["calibration"]["field_radius"].get<double>(), truth.field_radius,
+              0.02 * truth.field_radius);
+  const auto verified = daemon->post("/verify", R"({"calibration": ")" + at_gain1 + R"("})");
+  ASSERT_EQ(verified.status, 200) << verified.body;
+  EXPECT_FALSE(verified.json().contains("field_mismatch")) << verified.body;
+}

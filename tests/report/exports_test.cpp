@@ -515,8 +515,9 @@ TEST(ExportRefusals, EachCodeParsesBackAndOnlyTheUnitsRefusalIgnoresTheSamples) 
 // prior, the units) no rotation changes, the samples' a new rotation may; a code none knows is
 // taken as the samples' (turning again costs time, never a wrong pass).
 TEST(Refusals, OnlyTheSetupsRefusalsIgnoreTheSamples) {
-  for (const char* setup : {"INVALID_OPTION", "BAD_PRIOR", "PRIOR_UNITS", "UNITS_MISMATCH",
-                            "BAD_CALIBRATION", "UNITS_NOT_PHYSICAL"})
+  for (const char* setup :
+       {"INVALID_OPTION", "BAD_PRIOR", "PRIOR_UNITS", "PRIOR_GAIN", "UNITS_MISMATCH",
+        "GAIN_MISMATCH", "BAD_CALIBRATION", "UNITS_NOT_PHYSICAL"})
     EXPECT_FALSE(refusal_depends_on_samples(setup)) << setup;
   for (const char* samples :
        {"TOO_FEW_SAMPLES", "NON_FINITE_INPUT", "DEGENERATE_GEOMETRY", "NOT_AN_ELLIPSOID",
@@ -524,8 +525,8 @@ TEST(Refusals, OnlyTheSetupsRefusalsIgnoreTheSamples) {
         "PX4_LIMITS", "NOT_A_FLOAT", "SOMETHING_NEW"})
     EXPECT_TRUE(refusal_depends_on_samples(samples)) << samples;
   EXPECT_EQ(setup_refusal_names(),
-            "INVALID_OPTION, BAD_PRIOR, PRIOR_UNITS, UNITS_MISMATCH, BAD_CALIBRATION, "
-            "UNITS_NOT_PHYSICAL");
+            "INVALID_OPTION, BAD_PRIOR, PRIOR_UNITS, PRIOR_GAIN, UNITS_MISMATCH, GAIN_MISMATCH, "
+            "BAD_CALIBRATION, UNITS_NOT_PHYSICAL");
   EXPECT_EQ(to_string(InputRefusal::prior_units), std::string("PRIOR_UNITS"));
   EXPECT_EQ(magcal::fit::parse_refusal_code("INVALID_OPTION"),
             magcal::fit::RefusalCode::invalid_option);

@@ -1374,7 +1374,8 @@ TEST_F(Rig, UntilPassEndsAtOnceOnAnExportRefusalNoRotationCanChange) {
 TEST_F(Rig, UntilPassEndsAtOnceOnAFitRefusalOfTheSetupAndRetriesOneOfTheSamples) {
   const std::string help = words_of(run({MAGCAL_PATH, "run", "--help"}, dir_.path()).out);
   EXPECT_NE(help.find("ends the run at once, exit 1: INVALID_OPTION, BAD_PRIOR, PRIOR_UNITS, "
-                      "UNITS_MISMATCH, BAD_CALIBRATION, UNITS_NOT_PHYSICAL."),
+                      "PRIOR_GAIN, UNITS_MISMATCH, GAIN_MISMATCH, BAD_CALIBRATION, "
+                      "UNITS_NOT_PHYSICAL."),
             std::string::npos)
       << help;
   auto daemon = rig_daemon("sim:rate=500,seed=60", config());

@@ -80,7 +80,9 @@ nlohmann::json refusal_to_json(const fit::FitRefusal& refusal);
 enum class InputRefusal {
   bad_prior,             // the prior's stored result holds no usable calibration
   prior_units,           // the prior was fitted in another unit than this fit
+  prior_gain,            // the prior was fitted in counts at another gain than the samples'
   units_mismatch,        // no factor relates the calibration's and the samples' units
+  gain_mismatch,         // a calibration in counts at another gain than the samples'
   samples_out_of_range,  // a sample would be infinite in the other unit
   bad_calibration,       // the stored result to verify holds no calibration
 };
