@@ -227,14 +227,12 @@ Reply DaemonService::fit_snapshot(const report::FitRequest& request, fit::FitOpt
     context.chip = snapshot.chip;
     context.chip_source = snapshot.chip_source;
   }
+  context.gain_code = snapshot.gain_code;
   json result = report::result_to_json(*outcome.result, context);
   if (!limits.empty()) {
     result["acceptance"] = report::evaluate_acceptance(result, limits);
     ++(result["acceptance"]["pass"].get<bool>() ? acceptance_passed_ : acceptance_failed_);
   }
-  // K and b in counts are a field only at the gain they were fitted at (counts_gain.hpp).
-  if (options.units == Unit::counts)
-    result["gain_code"] = snapshot.gain_code ? json(*snapshot.gain_code) : json(nullptr);
   if (prior) result["prior"] = {{"session_id", prior_session}};
   add_session_identity(result, snapshot.session_id);
   const std::uint64_t seq =

@@ -105,6 +105,8 @@ json result_to_json(const fit::FitResult& result, const ResultContext& context) 
   write_input_counts(out["samples"], context.input);
   if (context.chip) out["chip"] = *context.chip;  // the exports' default driver
   if (context.chip && context.chip_source) out["chip_source"] = to_string(*context.chip_source);
+  if (context.units == Units::counts)
+    out["gain_code"] = context.gain_code ? json(*context.gain_code) : json(nullptr);
   return out;
 }
 

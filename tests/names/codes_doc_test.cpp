@@ -124,6 +124,8 @@ TEST(ResultDoc, ReadmesResultTableNamesEveryFieldOfAResult) {
   magcal::report::ResultContext context;
   context.chip = "hmc5883l";
   context.chip_source = magcal::ChipSource::device;
+  context.units = magcal::Unit::counts;  // the unit a result names its gain in
+  context.gain_code = 1;
   std::set<std::string> fields;
   leaf_paths(magcal::report::result_to_json(*outcome.result, context), "", fields);
   const std::set<std::string> documented = result_table_fields(read_doc(MAGCAL_README));

@@ -109,6 +109,26 @@ TEST(ResultJson, HasEveryFieldOfTheDocumentedShape) {
   EXPECT_TRUE(j.at("quality").at("issues")[0].at("message").is_string());
 }
 
+// Counts are a field only at their gain, so a result in counts names its gain code, null when
+// nobody knows it (a samples file carries none); a physical unit's result has no gain to name.
+TEST(ResultJson, OnlyAResultInCountsNamesItsGain) {
+  ResultContext context;
+  context.units = Units::counts;
+  context.gain_code = 5;
+  EXPECT_EQ(result_to_json(thesis_like_result(), context).at("gain_code"), 5);
+  context.gain_code.reset();
+  const json unknown = result_to_json(thesis_like_result(), context);
+  ASSERT_TRUE(unknown.contains("gain_code"));
+  EXPECT_TRUE(unknown["gain_code"].is_null());
+  for (const Units physical :
+       {Units::microtesla, Units::gauss, Units::milligauss, Units::unknown}) {
+    context.units = physical;
+    context.gain_code = 5;
+    EXPECT_FALSE(result_to_json(thesis_like_result(), context).contains("gain_code"))
+        << to_string(physical);
+  }
+}
+
 TEST(ResultJson, RoundTripsThroughText) {
   const json j = result_to_json(thesis_like_result());
   const json back = json::parse(j.dump());

@@ -5,6 +5,7 @@
 
 #include <array>
 #include <cstddef>
+#include <cstdint>
 #include <initializer_list>
 #include <istream>
 #include <optional>
@@ -41,6 +42,9 @@ struct ResultContext {
   std::optional<std::string> chip;  // the chip in the frames ("hmc5883l"...), written as "chip"
   // Who named it (the device, the operator, nobody), written as "chip_source" beside it.
   std::optional<ChipSource> chip_source;
+  // The gain code the samples were taken at, written as "gain_code" in a result in counts only
+  // (null when not known): K and b in counts are a field only at that gain.
+  std::optional<std::uint8_t> gain_code;
 };
 
 // The one units vocabulary (magcal/units.hpp): to_string gives "counts", "uT", "gauss", "mG" or
