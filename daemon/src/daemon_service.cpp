@@ -207,7 +207,8 @@ Reply DaemonService::fit_snapshot(const report::FitRequest& request, fit::FitOpt
     return *error;
   std::optional<report::StoredPrior> prior;
   std::string prior_session;
-  if (auto error = request_prior(request.prior, options.units, prior, prior_session)) return *error;
+  if (auto error = request_prior(request.prior, options.units, snapshot, prior, prior_session))
+    return *error;
   if (auto refused =
           convert_samples(snapshot.samples, stored_units, options.units, snapshot.session_id))
     return *refused;
@@ -226,6 +227,7 @@ Reply DaemonService::fit_snapshot(const report::FitRequest& request, fit::FitOpt
     context.chip = snapshot.chip;
     context.chip_source = snapshot.chip_source;
   }
+  context.gain_code = snapshot.gain_code;
   json result = report::result_to_json(*outcome.result, context);
   if (!limits.empty()) {
     result["acceptance"] = report::evaluate_acceptance(result, limits);
@@ -319,6 +321,7 @@ Reply DaemonService::verify(const json& body) {
       return samples_unavailable(snapshot->session_id, *snapshot->unavailable);
   }
   if (auto error = match_units(stored, *snapshot)) return *error;
+  if (auto error = match_gain(stored, *snapshot)) return *error;
   const fit::VerificationOutcome outcome = fit::verify_calibration(
       snapshot->samples, calibration.K, calibration.b, calibration.target_field);
   if (!outcome.ok()) return json_reply(422, report::verification_refusal_to_json(*outcome.refusal));

@@ -105,6 +105,8 @@ json result_to_json(const fit::FitResult& result, const ResultContext& context) 
   write_input_counts(out["samples"], context.input);
   if (context.chip) out["chip"] = *context.chip;  // the exports' default driver
   if (context.chip && context.chip_source) out["chip_source"] = to_string(*context.chip_source);
+  if (context.units == Units::counts)
+    out["gain_code"] = context.gain_code ? json(*context.gain_code) : json(nullptr);
   return out;
 }
 
@@ -133,7 +135,9 @@ struct InputRefusalRow {
 constexpr InputRefusalRow kInputRefusals[] = {
     {InputRefusal::bad_prior, "BAD_PRIOR", false},
     {InputRefusal::prior_units, "PRIOR_UNITS", false},
+    {InputRefusal::prior_gain, "PRIOR_GAIN", false},
     {InputRefusal::units_mismatch, "UNITS_MISMATCH", false},
+    {InputRefusal::gain_mismatch, "GAIN_MISMATCH", false},
     {InputRefusal::samples_out_of_range, "SAMPLES_OUT_OF_RANGE", true},
     {InputRefusal::bad_calibration, "BAD_CALIBRATION", false},
 };

@@ -124,6 +124,8 @@ TEST(ResultDoc, ReadmesResultTableNamesEveryFieldOfAResult) {
   magcal::report::ResultContext context;
   context.chip = "hmc5883l";
   context.chip_source = magcal::ChipSource::device;
+  context.units = magcal::Unit::counts;  // the unit a result names its gain in
+  context.gain_code = 1;
   // What a fit with a prior that no longer fits adds.
   magcal::fit::FitResult result = *outcome.result;
   result.prior_remedy = magcal::fit::PriorRemedy::fit_without_prior;
