@@ -1123,6 +1123,24 @@ TEST(FitNames, ThePageHasAdviceForEveryAcceptanceCheck) {
   EXPECT_EQ(page_names, checks);
 }
 
+// A fit refused for its prior (report's InputRefusal codes naming a prior) asks nothing of the
+// samples, so the page must not give the default advice, a new session through the whole
+// sphere: issue_advice.js REFUSAL_ADVICE has words for each of them.
+TEST(FitNames, ThePageAdvisesEveryRefusalOfAPriorAsOneThatKeepsTheSamples) {
+  const std::set<std::string> page_codes = page_advice_keys("REFUSAL_ADVICE", "[A-Z_]+");
+  int priors = 0;
+  // bad_calibration is the enum's last (report.hpp).
+  for (int r = 0; r <= static_cast<int>(magcal::report::InputRefusal::bad_calibration); ++r) {
+    const std::string code =
+        magcal::report::to_string(static_cast<magcal::report::InputRefusal>(r));
+    if (code.find("PRIOR") == std::string::npos) continue;
+    ++priors;
+    EXPECT_FALSE(magcal::report::refusal_depends_on_samples(code)) << code;
+    EXPECT_EQ(page_codes.count(code), 1u) << code << " has no words in REFUSAL_ADVICE";
+  }
+  EXPECT_EQ(priors, 3);
+}
+
 TEST(StateDir, ASessionDirWithNeitherSessionJsonNorSamplesIsSkippedSayingSo) {
   // What a crash leaves of a session whose session.json never reached the disk: its directory,
   // perhaps a verification. The others load; the counter stays above its id.

@@ -96,9 +96,7 @@ export function afterFit(result, coverage = result && result.coverage) {
 // What a refused fit of the stopped session says and asks, in the guidance's and the live card's
 // words (refusal: /status fit_refusal, of this session).
 export function afterRefusal(refusal) {
-  const advice = refusalAdvice(refusal.code);
-  const then = refusal.code === 'INVALID_OPTION' ? '' : ', then Fit again';
-  return `its fit was refused (${refusal.code}: ${refusal.message}): ${advice}${then}.`;
+  return `its fit was refused (${refusal.code}: ${refusal.message}): ${refusalAdvice(refusal.code)}.`;
 }
 
 // A failing acceptance check as the guidance names it: "coverage_min 0.88, limit 0.995".

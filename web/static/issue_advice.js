@@ -63,15 +63,19 @@ export function acceptanceAdvice(name) {
   return Object.hasOwn(ACCEPTANCE_ADVICE, name) ? ACCEPTANCE_ADVICE[name] : null;
 }
 
-// What a refused fit (POST /fit's 422, /status fit_refusal) asks of the next session, by the
-// refusal's code (fit/src/codes.cpp); a code not here asks for a new session turned through the
-// whole sphere, the refusal's message saying why.
+// What a refused fit (POST /fit's 422, /status fit_refusal) asks, by the refusal's code
+// (fit/src/codes.cpp, report/src/result_json.cpp's prior refusals); a code not here asks for a
+// new session turned through the whole sphere, the refusal's message saying why. A refused
+// prior asks nothing of the samples, which are kept.
 export const REFUSAL_ADVICE = {
-  TOO_FEW_SAMPLES: 'start a new session that collects more samples (a larger max samples or a longer duration)',
+  TOO_FEW_SAMPLES: 'start a new session that collects more samples (a larger max samples or a longer duration), then Fit again',
   INVALID_OPTION: 'change Fit\'s options as the refusal says, then Fit again: the samples are kept',
+  BAD_PRIOR: 'Fit again without that prior, or with another session\'s: the samples are kept',
+  PRIOR_UNITS: 'Fit again without a prior, or with one fitted in these samples\' unit: the samples are kept',
+  PRIOR_GAIN: 'Fit again without a prior, or set the bridge back to the prior\'s range and collect a new session: counts at two gains do not share a calibration',
 };
 
 export function refusalAdvice(code) {
   return Object.hasOwn(REFUSAL_ADVICE, code) ? REFUSAL_ADVICE[code]
-    : 'start a new session and turn the device smoothly through the whole sphere';
+    : 'start a new session and turn the device smoothly through the whole sphere, then Fit again';
 }
