@@ -49,15 +49,17 @@ TEST(Rate, AnUnpluggedDevicesSessionReadsTheRateItsSamplesCameAt) {
   }
   pty.close_master();  // unplugged two seconds in
   ASSERT_TRUE(wait_until([&] { return !connected(*daemon); }, 10s)) << daemon->log_text();
-  // The session goes on collecting nothing for 3 s more by the daemon's own clock.
+  // The session goes on collecting nothing for 4 s more by the daemon's own clock: stopped_at
+  // is written in whole seconds (uptime_s in tenths), so the gap it shows can be up to 1.1 s
+  // short of the real one, and 2 s must still show.
   const double unplugged = daemon->status()["uptime_s"].get<double>();
   ASSERT_TRUE(
-      wait_until([&] { return daemon->status()["uptime_s"].get<double>() >= unplugged + 3; }, 30s));
+      wait_until([&] { return daemon->status()["uptime_s"].get<double>() >= unplugged + 4; }, 30s));
   const auto stopped = daemon->post("/stop");
   ASSERT_EQ(stopped.status, 200) << stopped.body;
   const json session = stopped.json();
   const double rate = session["rate_hz"].get<double>();
-  // The bridge's 75 Hz, not the ~30 Hz of 150 samples over the 5 s the session lasted.
+  // The bridge's 75 Hz, not the ~25 Hz of 150 samples over the 6 s the session lasted.
   EXPECT_NEAR(rate, 75, 7.5) << session.dump();
   EXPECT_NEAR(rate, rate_from_its_times(session), 0.01 * rate) << session.dump();
   EXPECT_GE(seconds_between(session["last_sample_at"], session["stopped_at"]), 2.0)
