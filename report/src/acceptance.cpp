@@ -527,8 +527,14 @@ json evaluate_verification_acceptance(const json& verification, const Acceptance
 bool fails_default_limit(const json& acceptance) {
   const json* checks = find(acceptance, {"checks"});
   if (checks == nullptr || !checks->is_array()) return false;
-  return std::any_of(checks->begin(), checks->end(), [](const json& row) {
-    return row.value("default", false) && !row.value("pass", true);
+  // Through find(), not json::value(): GCC 12 at -O2 calls the inlined value() of a bool a
+  // potential null dereference (-Wnull-dereference, a false positive in nlohmann's header).
+  const auto is = [](const json& row, const char* key, bool wanted) {
+    const json* flag = find(row, {key});
+    return flag != nullptr && flag->is_boolean() && flag->get<bool>() == wanted;
+  };
+  return std::any_of(checks->begin(), checks->end(), [&is](const json& row) {
+    return is(row, "default", true) && is(row, "pass", false);
   });
 }
 
