@@ -19,15 +19,6 @@
 
 namespace magcal::fit::detail {
 
-// The maps of the verification's two spheres: the calibrated samples K (m - b) about their
-// centre, the raw samples m about theirs.
-struct DistanceMaps {
-  Eigen::Matrix3d K;
-  Eigen::Vector3d b;
-  Eigen::Vector3d calibrated_centre;
-  Eigen::Vector3d raw_centre;
-};
-
 struct Kernels {
   // words[w] = residual.within_bits(m + 64 w, up to 64, limit) for the n samples m.
   void (*within_words)(const ResidualOf& residual, const Eigen::Vector3d* m, std::size_t n,
@@ -37,13 +28,7 @@ struct Kernels {
   // the loop multiplies by its inverse, which is then the division's bits.
   void (*moment_run)(MomentSums& sums, ScatterSum* scatter, const Eigen::Vector3d* m, std::size_t n,
                      const Eigen::Vector3d& centre, double scale);
-  // calibrated[j] = |K (m[j] - b) - calibrated_centre| and raw[j] = |m[j] - raw_centre| for
-  // j < n <= kDistanceBlock, each the bits of the Eigen expression (SphereSums::distance_of).
-  void (*distances)(const DistanceMaps& maps, const Eigen::Vector3d* m, std::size_t n,
-                    double* calibrated, double* raw);
 };
-
-inline constexpr std::size_t kDistanceBlock = 64;
 
 struct KernelVersion {
   const char* isa;  // "baseline", "avx2", "avx512"

@@ -2,7 +2,6 @@
 #include <algorithm>
 #include <cmath>
 
-#include "kernels.hpp"
 #include "magcal/enum_names.hpp"
 #include "magcal/fit/fit.hpp"
 #include "sphere_internal.hpp"
@@ -31,35 +30,6 @@ bool run_sphere(const SamplePasses& samples, const Inliers& selected, SphereSums
   selected.for_each_in(samples,
                        [&](std::size_t, const Eigen::Vector3d& m) { fit.add_distance(m); });
   return true;
-}
-
-// The verification's pass over samples in memory: one at a time until every coverage region
-// is hit (on a full rotation the first few hundred samples), then the distances a block at a
-// time in the widest vector instructions (kernels.hpp), added in the same order: the same
-// sums to the bit, and a fifth of the pass's instructions.
-void add_distances(const std::vector<Eigen::Vector3d>& held, const Inliers& selected,
-                   SphereSums<false>& calibrated_fit, SphereSums<true>& raw_fit,
-                   CoverageCount& coverage) {
-  std::size_t i = 0;
-  for (; i < held.size() && !coverage.full(); ++i) {
-    if (!selected.contains(i, held[i])) continue;
-    coverage.add(calibrated_fit.add_distance(held[i]));
-    raw_fit.add_distance(held[i]);
-  }
-  const detail::DistanceMaps maps{calibrated_fit.K(), calibrated_fit.b(), calibrated_fit.center(),
-                                  raw_fit.center()};
-  const auto distances = detail::kernels().distances;
-  double calibrated[detail::kDistanceBlock];
-  double raw[detail::kDistanceBlock];
-  for (; i < held.size(); i += detail::kDistanceBlock) {
-    const std::size_t n = std::min(detail::kDistanceBlock, held.size() - i);
-    distances(maps, held.data() + i, n, calibrated, raw);
-    for (std::size_t j = 0; j < n; ++j) {
-      if (!selected.contains(i + j, held[i + j])) continue;
-      calibrated_fit.add_distance_of(calibrated[j]);
-      raw_fit.add_distance_of(raw[j]);
-    }
-  }
 }
 
 }  // namespace
@@ -118,14 +88,10 @@ std::optional<VerificationSpheres> verification_of_sums(
   SphereSums<true> raw_fit(K, b, near);
   if (!calibrated_fit.solve(calibrated) || !raw_fit.solve(raw)) return std::nullopt;
   CoverageCount coverage;
-  if (const std::vector<Eigen::Vector3d>* held = samples.in_memory(); held != nullptr) {
-    add_distances(*held, selected, calibrated_fit, raw_fit, coverage);
-  } else {
-    selected.for_each_in(samples, [&](std::size_t, const Eigen::Vector3d& m) {
-      coverage.add(calibrated_fit.add_distance(m));
-      raw_fit.add_distance(m);
-    });
-  }
+  selected.for_each_in(samples, [&](std::size_t, const Eigen::Vector3d& m) {
+    coverage.add(calibrated_fit.add_distance(m));
+    raw_fit.add_distance(m);
+  });
   auto calibrated_result = calibrated_fit.result();
   auto raw_result = raw_fit.result();
   if (!calibrated_result || !raw_result) return std::nullopt;

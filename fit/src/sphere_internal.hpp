@@ -58,9 +58,6 @@ class CoverageCount {
     }
   }
 
-  // Every region hit: no direction changes anything any more.
-  bool full() const { return regions_hit_ == kCoverageRegions; }
-
   Coverage result() const {
     Coverage coverage;
     coverage.regions_total = kCoverageRegions;
@@ -164,19 +161,11 @@ class SphereSums {
   // distances; returns p.
   [[gnu::always_inline]] Eigen::Vector3d add_distance(const Eigen::Vector3d& m) {
     const Eigen::Vector3d p = map(m);
-    add_distance_of((p - center_).norm());
-    return p;
-  }
-
-  // A sample's distance from the centre solved, found elsewhere (kernels.hpp's distances).
-  [[gnu::always_inline]] void add_distance_of(double distance) {
+    const double distance = (p - center_).norm();
     distance_sum_ += distance;
     distance_sq_sum_ += distance * distance;
+    return p;
   }
-
-  const Eigen::Vector3d& center() const { return center_; }
-  const Eigen::Matrix3d& K() const { return K_; }
-  const Eigen::Vector3d& b() const { return b_; }
 
   std::optional<SphereWithSpread> result() const {
     SphereWithSpread out;

@@ -2,7 +2,6 @@
 // each gives, bit for bit, what the same step gives one sample at a time (as the passes over
 // samples read again take them), so which version a machine picks never changes a fit.
 #include <algorithm>
-#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -18,8 +17,6 @@
 
 namespace {
 
-using magcal::fit::detail::DistanceMaps;
-using magcal::fit::detail::kDistanceBlock;
 using magcal::fit::detail::kernel_versions;
 using magcal::fit::detail::MomentSums;
 using magcal::fit::detail::ResidualOf;
@@ -143,42 +140,6 @@ TEST(Kernels, EveryMomentRunGivesTheSumsOfTheSamplesAddedOneAtATime) {
     }
   }
   EXPECT_GE(compared, 20);
-}
-
-// The verification's distances, each the bits of the Eigen expression SphereSums::add_distance
-// evaluates, a block of any length up to kDistanceBlock, odd samples included (NaN compared as
-// bits).
-TEST(Kernels, EveryDistanceRunGivesTheBitsOfTheEigenExpression) {
-  std::mt19937_64 rng(91);
-  std::normal_distribution<double> normal(0, 1);
-  const auto bits = [](double v) { return std::bit_cast<std::uint64_t>(v); };
-  int compared = 0;
-  for (int trial = 0; trial < 30; ++trial) {
-    const Ellipsoid e = random_ellipsoid(rng);
-    const std::size_t n = 1 + static_cast<std::size_t>(trial) * 11 % kDistanceBlock;
-    std::vector<Eigen::Vector3d> m = samples_around(e, kDistanceBlock, rng);
-    std::shuffle(m.begin(), m.end(), rng);
-    m.resize(n);
-    DistanceMaps maps;
-    maps.K = Eigen::Matrix3d::NullaryExpr([&] { return normal(rng); });
-    maps.b = e.b;
-    maps.calibrated_centre = Eigen::Vector3d(normal(rng), normal(rng), normal(rng)) * 0.01;
-    maps.raw_centre = e.b + Eigen::Vector3d(normal(rng), normal(rng), normal(rng)) * 0.1;
-    for (const auto& version : kernel_versions()) {
-      if (!version.supported) continue;
-      SCOPED_TRACE(std::string(version.isa) + ", trial " + std::to_string(trial));
-      std::vector<double> calibrated(n, -1);
-      std::vector<double> raw(n, -1);
-      version.kernels.distances(maps, m.data(), n, calibrated.data(), raw.data());
-      for (std::size_t j = 0; j < n; ++j) {
-        const Eigen::Vector3d p = maps.K * (m[j] - maps.b);
-        EXPECT_EQ(bits(calibrated[j]), bits((p - maps.calibrated_centre).norm())) << j;
-        EXPECT_EQ(bits(raw[j]), bits((m[j] - maps.raw_centre).norm())) << j;
-      }
-      ++compared;
-    }
-  }
-  EXPECT_GE(compared, 30);
 }
 
 TEST(Kernels, TheBaselineIsAlwaysBuiltAndSupported) {
